@@ -1,0 +1,3 @@
+from imucal.cli import main
+
+main()

@@ -1,0 +1,170 @@
+"""Quaternion arithmetic on arrays. Convention (design.md §2): q = (w, x, y, z), scalar first,
+unit norm, rotating sensor-frame vectors into the world frame: v_world = q ⊗ v_sensor ⊗ q*.
+Euler angles are ZYX (yaw ψ, pitch θ, roll φ), in radians.
+
+All functions take (..., 4) / (..., 3) arrays and broadcast.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product p ⊗ q."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+        ],
+        axis=-1,
+    )
+
+
+def conjugate(q: np.ndarray) -> np.ndarray:
+    """q* (the inverse of a unit quaternion)."""
+    return np.asarray(q, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def normalize(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices R (..., 3, 3) with v_world = R @ v_sensor."""
+    w, x, y, z = np.moveaxis(normalize(q), -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Sensor-frame vectors v → world frame: q ⊗ v ⊗ q*."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """World-frame vectors v → sensor frame: q* ⊗ v ⊗ q."""
+    return rotate(conjugate(q), v)
+
+
+def from_rotvec(r: np.ndarray) -> np.ndarray:
+    """exp of a rotation vector r (axis·angle, rad) as a unit quaternion."""
+    r = np.asarray(r, dtype=float)
+    angle = np.linalg.norm(r, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(half)/angle, with its series near zero
+    k = np.where(angle > 1e-8, np.sin(half) / np.where(angle > 1e-8, angle, 1.0),
+                 0.5 - angle**2 / 48.0)
+    return np.concatenate([np.cos(half), k * r], axis=-1)
+
+
+def to_rotvec(q: np.ndarray) -> np.ndarray:
+    """log of a unit quaternion: rotation vector (rad), angle in [0, π]."""
+    q = normalize(q)
+    q = np.where(q[..., :1] < 0, -q, q)
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., :1])
+    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return k * v
+
+
+def from_euler(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (rad) → q = Rz(yaw)·Ry(pitch)·Rx(roll)."""
+    cr, sr = np.cos(0.5 * np.asarray(roll)), np.sin(0.5 * np.asarray(roll))
+    cp, sp = np.cos(0.5 * np.asarray(pitch)), np.sin(0.5 * np.asarray(pitch))
+    cy, sy = np.cos(0.5 * np.asarray(yaw)), np.sin(0.5 * np.asarray(yaw))
+    return np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=-1,
+    )
+
+
+def to_euler(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """q → ZYX Euler angles (roll, pitch, yaw) in rad; pitch in [-π/2, π/2]."""
+    w, x, y, z = np.moveaxis(normalize(q), -1, 0)
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def euler_rates_to_body(roll, pitch, droll, dpitch, dyaw) -> np.ndarray:
+    """Body angular rate (rad/s, sensor frame) from ZYX Euler angle rates."""
+    sr, cr = np.sin(roll), np.cos(roll)
+    sp, cp = np.sin(pitch), np.cos(pitch)
+    return np.stack(
+        [droll - dyaw * sp, dpitch * cr + dyaw * sr * cp, -dpitch * sr + dyaw * cr * cp], axis=-1
+    )
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Spherical interpolation from q0 (s=0) to q1 (s=1) along the shorter arc."""
+    d = multiply(conjugate(q0), q1)
+    d = np.where(d[..., :1] < 0, -d, d)
+    r = to_rotvec(d)
+    return multiply(q0, from_rotvec(np.asarray(s)[..., None] * r))
+
+
+def integrate(q0: np.ndarray, omega: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """Integrate body rates: q[k+1] = q[k] ⊗ exp(ω[k]·dt[k]) (exact for a rate constant over
+    each step). ``omega`` N×3 rad/s in the sensor frame, ``dt`` N-1 or scalar s; returns N×4."""
+    omega = np.asarray(omega, dtype=float)
+    n = len(omega)
+    dt = np.broadcast_to(np.asarray(dt, dtype=float), (n - 1,))
+    steps = from_rotvec(omega[:-1] * dt[:, None])
+    out = np.empty((n, 4))
+    out[0] = normalize(q0)
+    # A product of N quaternions is a scan; done in blocks by repeated doubling would be
+    # parallel, but the plain recursion is exact and runs at numpy speed per step group.
+    q = out[0]
+    for k in range(n - 1):
+        q = _mul1(q, steps[k])
+        out[k + 1] = q
+    return normalize(out)
+
+
+def _mul1(p, q):
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return np.array(
+        [
+            pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+        ]
+    )
+
+
+def inclination_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
+    """Angle (rad) between estimated and true world vertical seen in the sensor frame
+    (design.md §2): acos(ẑ_S · z_S) with z_S = R(q)ᵀ·(0, 0, 1)."""
+    up = np.array([0.0, 0.0, 1.0])
+    a = rotate_inverse(q_est, up)
+    b = rotate_inverse(q_true, up)
+    # atan2 form is accurate for small angles, unlike acos of the dot product
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))

@@ -1,0 +1,46 @@
+"""Sample instants from the device's counter and timestamps.
+
+The MPU-6050 samples on its own clock; the counter numbers its samples exactly, while the
+device timestamp carries the read-out latency (jitter). A straight-line fit of timestamp against
+counter recovers the sample period and removes the jitter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Timebase:
+    t: np.ndarray
+    """Sample instants, s, from the first sample."""
+    period_s: float
+    residual_rms_s: float
+    fitted: bool
+    """True if t comes from the counter fit; False if the raw timestamps were used."""
+
+
+def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray) -> Timebase:
+    """Sample instants (s) from an unwrapped int64 counter and device timestamps (µs).
+
+    Uses the counter fit when its residuals are below a quarter period (a regular sample clock);
+    otherwise the timestamps themselves."""
+    c = np.asarray(counter, dtype=np.int64)
+    ts = np.asarray(device_time_us, dtype=np.float64) * 1e-6
+    n = c.size
+    if n < 2:
+        return Timebase(np.zeros(n), float("nan"), 0.0, False)
+    x = (c - c[0]).astype(np.float64)
+    y = ts - ts[0]
+    xm, ym = x.mean(), y.mean()
+    sxx = np.dot(x - xm, x - xm)
+    slope = float(np.dot(x - xm, y - ym) / sxx) if sxx > 0 else float("nan")
+    if not np.isfinite(slope) or slope <= 0:
+        return Timebase(y, float(np.median(np.diff(y))) if n > 1 else float("nan"), 0.0, False)
+    resid = y - (ym + slope * (x - xm))
+    rms = float(np.sqrt(np.mean(resid**2)))
+    if rms < 0.25 * slope:
+        return Timebase(slope * x, slope, rms, True)
+    return Timebase(y, slope, rms, False)

@@ -1,0 +1,205 @@
+"""True motion for the simulator: attitude, body rate and linear acceleration as exact functions of
+time, so that truth can be evaluated at any instant (internal 1 kHz sensor clock or output samples).
+
+Frames: world = local east-north-up (z up); body = the sensor's axes. ``omega`` is the body rate
+relative to the world frame, in the body frame (rad/s); ``accel`` is the linear acceleration in
+the world frame (m/s², gravity excluded).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from imucal.algo import quaternion as quat
+
+
+@dataclass
+class Motion:
+    q: np.ndarray
+    omega: np.ndarray
+    accel: np.ndarray
+    vib_accel: np.ndarray | None = None
+    """Body-frame vibration added to the specific force (m/s²), not part of the attitude truth."""
+    vib_gyro: np.ndarray | None = None
+    """Body-frame vibration added to the rate (rad/s)."""
+
+
+@dataclass
+class PoseSpan:
+    start: float
+    stop: float
+    label: str
+    up: np.ndarray
+    """World up in the sensor frame while the pose is held (unit vector)."""
+
+
+def min_jerk(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimum-jerk profile s(τ) on τ∈[0,1] and its first two derivatives (per unit τ)."""
+    tau = np.clip(tau, 0.0, 1.0)
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    ds = 30 * tau**2 * (1 - tau) ** 2
+    dds = 60 * tau * (1 - 3 * tau + 2 * tau**2)
+    return s, ds, dds
+
+
+def q_up(up_sensor: np.ndarray, yaw: float = 0.0) -> np.ndarray:
+    """An attitude whose world up seen in the sensor frame is ``up_sensor``, turned by ``yaw``."""
+    u = np.asarray(up_sensor, float) / np.linalg.norm(up_sensor)
+    z = np.array([0.0, 0.0, 1.0])
+    # rotation taking sensor vector u onto world z
+    axis = np.cross(u, z)
+    s = np.linalg.norm(axis)
+    c = float(np.dot(u, z))
+    if s < 1e-12:
+        q = np.array([1.0, 0, 0, 0]) if c > 0 else np.array([0.0, 1.0, 0, 0])
+    else:
+        q = quat.from_rotvec(axis / s * np.arctan2(s, c))
+    return quat.multiply(quat.from_rotvec(np.array([0, 0, yaw])), q)
+
+
+@dataclass
+class Still:
+    """The sensor at rest in one attitude."""
+
+    q0: np.ndarray
+    duration: float
+    poses: list[PoseSpan] = field(default_factory=list)
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        n = len(t)
+        return Motion(np.tile(self.q0, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)))
+
+
+@dataclass
+class PoseSequence:
+    """Still poses joined by hand-like moves: a minimum-jerk rotation about a fixed body axis,
+    with the sensor lifted and set down a little to the side."""
+
+    starts: np.ndarray  # segment start times, s
+    kinds: np.ndarray  # 0 hold, 1 move
+    q_start: np.ndarray  # attitude at each segment start
+    rotvec: np.ndarray  # body rotation vector of each move (rad); zero for holds
+    lift: np.ndarray  # per move: (lift height m, side x m, side y m)
+    duration: float
+    poses: list[PoseSpan] = field(default_factory=list)
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        t = np.asarray(t, float)
+        i = np.clip(np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.starts) - 1)
+        ends = np.append(self.starts[1:], self.duration)
+        length = (ends - self.starts)[i]
+        tau = (t - self.starts[i]) / length
+        move = self.kinds[i] == 1
+        s, ds, dds = min_jerk(np.where(move, tau, 0.0))
+        r = self.rotvec[i]
+        q = quat.multiply(self.q_start[i], quat.from_rotvec(s[:, None] * r))
+        omega = (ds / length)[:, None] * r
+        h, sx, sy = self.lift[i].T
+        up = h * 2 * np.pi**2 / length**2 * np.cos(2 * np.pi * tau) * move
+        side = dds / length**2 * move
+        accel = np.stack([sx * side, sy * side, up], axis=-1)
+        return Motion(q, omega, accel)
+
+
+def pose_sequence(
+    attitudes: list[np.ndarray],
+    labels: list[str],
+    hold: np.ndarray,
+    move: np.ndarray,
+    rng: np.random.Generator,
+    lead_in: float = 0.0,
+) -> PoseSequence:
+    """Hold each attitude for ``hold[i]`` s, moving to the next in ``move[i]`` s. A still
+    ``lead_in`` (s) in the first attitude comes before the first pose."""
+    starts, kinds, qs, rv, lift, poses = [], [], [], [], [], []
+    t = 0.0
+    if lead_in > 0:
+        starts.append(t)
+        kinds.append(0)
+        qs.append(attitudes[0])
+        rv.append(np.zeros(3))
+        lift.append(np.zeros(3))
+        t += lead_in
+    for k, qa in enumerate(attitudes):
+        starts.append(t)
+        kinds.append(0)
+        qs.append(qa)
+        rv.append(np.zeros(3))
+        lift.append(np.zeros(3))
+        poses.append(PoseSpan(t, t + hold[k], labels[k], quat.rotate_inverse(qa, [0, 0, 1.0])))
+        t += hold[k]
+        if k + 1 < len(attitudes):
+            d = quat.multiply(quat.conjugate(qa), attitudes[k + 1])
+            starts.append(t)
+            kinds.append(1)
+            qs.append(qa)
+            rv.append(quat.to_rotvec(d))
+            ang = rng.uniform(0, 2 * np.pi)
+            side = rng.uniform(0.0, 0.1)
+            lift.append(np.array([rng.uniform(0.03, 0.15), side * np.cos(ang),
+                                  side * np.sin(ang)]))
+            t += move[k]
+    return PoseSequence(np.array(starts), np.array(kinds), np.array(qs), np.array(rv),
+                        np.array(lift), t, poses)
+
+
+@dataclass
+class Sines:
+    """Σ aᵢ·sin(2π fᵢ t + φᵢ), faded in by a minimum-jerk ramp of ``ramp`` s starting at ``t0``."""
+
+    amp: np.ndarray
+    freq: np.ndarray
+    phase: np.ndarray
+    t0: float = 0.0
+    ramp: float = 1.0
+
+    def value_and_rate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        arg = 2 * np.pi * self.freq[None, :] * t[:, None] + self.phase[None, :]
+        g = np.sin(arg) @ self.amp
+        dg = np.cos(arg) @ (self.amp * 2 * np.pi * self.freq)
+        w, dw, _ = min_jerk((t - self.t0) / self.ramp)
+        return w * g, dw / self.ramp * g + w * dg
+
+
+@dataclass
+class Flight:
+    """Smooth roll/pitch/yaw manoeuvres with linear accelerations and motor vibration."""
+
+    roll: Sines
+    pitch: Sines
+    yaw: Sines
+    yaw0: float
+    accel_axes: list[Sines]
+    vib_freq: np.ndarray  # Hz, per harmonic
+    vib_accel_amp: np.ndarray  # harmonic × axis, m/s²
+    vib_gyro_amp: np.ndarray  # harmonic × axis, rad/s
+    vib_phase: np.ndarray  # harmonic × axis
+    t_takeoff: float
+    duration: float
+    poses: list[PoseSpan] = field(default_factory=list)
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        t = np.asarray(t, float)
+        r, dr = self.roll.value_and_rate(t)
+        p, dp = self.pitch.value_and_rate(t)
+        y, dy = self.yaw.value_and_rate(t)
+        q = quat.from_euler(r, p, self.yaw0 + y)
+        omega = quat.euler_rates_to_body(r, p, dr, dp, dy)
+        accel = np.stack([ax.value_and_rate(t)[0] for ax in self.accel_axes], axis=-1)
+        on, _, _ = min_jerk((t - self.t_takeoff) / 2.0)
+        arg = 2 * np.pi * self.vib_freq[None, :, None] * t[:, None, None] + self.vib_phase[None]
+        s = np.sin(arg)
+        vib_a = on[:, None] * np.einsum("nha,ha->na", s, self.vib_accel_amp)
+        vib_g = on[:, None] * np.einsum("nha,ha->na", s, self.vib_gyro_amp)
+        return Motion(q, omega, accel, vib_a, vib_g)
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """n nearly evenly spread unit vectors."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    phi = np.pi * (1 + 5**0.5) * k
+    rho = np.sqrt(1 - z * z)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=-1)

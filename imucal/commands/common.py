@@ -1,0 +1,81 @@
+"""Pieces every command shares: input options, output helpers, one-line errors."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+
+from imucal.io.csv_io import CsvUnits
+from imucal.io.imu_data import ImuData
+from imucal.io.load import load_imu
+
+console = Console(highlight=False)
+err_console = Console(stderr=True, highlight=False)
+
+InputPath = Annotated[
+    Path,
+    typer.Argument(
+        help="A session .mcap (from `imucal capture` or `imucal simulate`) or a contract CSV "
+        "(header t,ax,ay,az,gx,gy,gz[,temp]; SI units unless --accel-unit/--gyro-unit say otherwise).",
+        show_default=False,
+    ),
+]
+AccelUnit = Annotated[
+    str, typer.Option("--accel-unit", help="CSV accelerometer unit: mps2, g or counts.",
+                      rich_help_panel="CSV input")
+]
+GyroUnit = Annotated[
+    str, typer.Option("--gyro-unit", help="CSV gyro unit: rads, dps or counts.",
+                      rich_help_panel="CSV input")
+]
+AccelRange = Annotated[
+    int, typer.Option("--accel-range", help="Full-scale range (g) for --accel-unit counts: "
+                      "2, 4, 8 or 16.", rich_help_panel="CSV input")
+]
+GyroRange = Annotated[
+    int, typer.Option("--gyro-range", help="Full-scale range (deg/s) for --gyro-unit counts: "
+                      "250, 500, 1000 or 2000.", rich_help_panel="CSV input")
+]
+JsonFlag = Annotated[
+    bool, typer.Option("--json", help="Print exactly one JSON object on stdout, nothing else.")
+]
+
+
+def load_input(path: Path, accel_unit: str = "mps2", gyro_unit: str = "rads",
+               accel_range: int = 2, gyro_range: int = 250) -> ImuData:
+    """Load a session or contract CSV with the shared unit options."""
+    return load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range))
+
+
+def print_json(obj) -> None:
+    """One JSON object on stdout (numpy values converted; NaN → null)."""
+    sys.stdout.write(json.dumps(_plain(obj), allow_nan=False) + "\n")
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return f if np.isfinite(f) else None
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+def warn(message: str) -> None:
+    err_console.print(f"[yellow]warning:[/] {message}", soft_wrap=True)

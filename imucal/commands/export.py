@@ -1,0 +1,46 @@
+"""`imucal export`: a session as the contract CSV (and its ground truth as a reference CSV)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from imucal.commands.common import InputPath, console, load_input
+from imucal.errors import ImucalError
+from imucal.io.csv_io import write_imu_csv, write_reference_csv
+
+
+def export_cmd(
+    session: InputPath,
+    output: Annotated[Path, typer.Option("-o", "--output", help="CSV to write: t, ax, ay, az, "
+                                         "gx, gy, gz, temp (s, m/s², rad/s, °C).",
+                                         show_default=False)],
+    reference: Annotated[Path | None, typer.Option(
+        "--reference", help="Also write the ground truth (t, qw, qx, qy, qz) to this CSV; the "
+        "session must hold truth (simulated sessions do).", show_default=False)] = None,
+) -> None:
+    """Write a session's samples as a contract CSV in SI units.
+
+    Values are at the nominal sensitivities of the configured ranges (no calibration).
+    Time t is in seconds from the first sample, from the device's sample counter (jitter
+    removed); dropped samples leave gaps in t."""
+    data = load_input(session)
+    if reference is not None and data.truth_q is None:
+        raise ImucalError(f"{session.name} has no ground truth; drop --reference")
+    for p in (output, reference):
+        if p is not None and p.resolve() == session.resolve():
+            raise ImucalError(f"{p} is the input file; choose another output name")
+    write_imu_csv(output, data)
+    msg = f"[green]wrote[/] {output} ({data.n} samples)"
+    if reference is not None:
+        ok = np.isfinite(data.truth_q[:, 0])
+        write_reference_csv(reference, data.t[ok], data.truth_q[ok])
+        msg += f" and {reference} ({int(ok.sum())} reference attitudes)"
+    console.print(msg)
+
+
+def register(app) -> None:
+    app.command("export")(export_cmd)

@@ -1,0 +1,87 @@
+"""`imucal info`: what a recording holds."""
+
+from __future__ import annotations
+
+from rich.table import Table
+
+from imucal.commands.common import (
+    AccelRange,
+    AccelUnit,
+    GyroRange,
+    GyroUnit,
+    InputPath,
+    JsonFlag,
+    console,
+    print_json,
+    warn,
+)
+from imucal.io.csv_io import CsvUnits
+from imucal.io.session_info import describe
+
+
+def info_cmd(
+    session: InputPath,
+    json_out: JsonFlag = False,
+    accel_unit: AccelUnit = "mps2",
+    gyro_unit: GyroUnit = "rads",
+    accel_range: AccelRange = 2,
+    gyro_range: GyroRange = 250,
+) -> None:
+    """Summarise a session or CSV: samples, rate, gaps, configuration, truth, truncation.
+
+    Shows the sample count, duration and measured rate, the dropped samples and where the gaps
+    are, the sensor configuration, channels, ground truth, and whether the file was cut short."""
+    info = describe(session, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range))
+    if info.get("truncated"):
+        warn(f"{session.name} is truncated: {info['truncation']}; recovered "
+             f"{info['samples']} samples ({info['recovered_bytes']} of {info['file_bytes']} "
+             f"bytes). `imucal repair` writes a complete copy.")
+    if json_out:
+        print_json(info)
+        return
+    t = Table(title=f"{session.name}", show_header=False, title_justify="left")
+    t.add_column(style="bold")
+    t.add_column()
+    rate = f"{info['rate_hz']:.3f} Hz" if info["rate_hz"] else "-"
+    if info.get("nominal_rate_hz"):
+        rate += f" (nominal {info['nominal_rate_hz']:g} Hz)"
+    rows = [
+        ("format", info["format"]),
+        ("source", info["source"]),
+        ("samples", f"{info['samples']:,}"),
+        ("duration", f"{info['duration_s']:.3f} s"),
+        ("rate", rate),
+        ("dropped", f"{info['dropped']} samples in {info['gap_count']} gap(s)"),
+    ]
+    for g in info["gaps"][:5]:
+        rows.append(("", f"  at t = {g['t']:.3f} s (sample {g['index']}): {g['missing']} lost"))
+    if info.get("temperature_c"):
+        tc = info["temperature_c"]
+        rows.append(("temperature", f"{tc['min']:.2f} … {tc['max']:.2f} °C"))
+    if info["saturated_samples"]:
+        rows.append(("saturated", f"{info['saturated_samples']} samples at a range limit"))
+    cfg = info.get("config")
+    if cfg:
+        rows += [
+            ("ranges", f"±{cfg['accel_range_g']} g, ±{cfg['gyro_range_dps']} deg/s"),
+            ("DLPF / divider", f"DLPF_CFG {cfg['dlpf_cfg']}, SMPLRT_DIV {cfg['smplrt_div']}"),
+            ("device", f"{cfg['device']} at I2C {hex(cfg['i2c_address'])}"),
+            ("firmware", cfg["firmware_version"] or "-"),
+            ("host / start", f"{cfg['host'] or '-'} / {cfg['start_time'] or '-'}"),
+        ]
+    if info["channels"]:
+        rows.append(("channels", ", ".join(f"{c['topic']} ({c['messages']})"
+                                           for c in info["channels"])))
+    rows.append(("ground truth", "yes" if info["has_truth"] else "no"))
+    rows.append(("pose annotations", str(info["poses"])))
+    if info["format"].startswith("imucal"):
+        state = "[red]truncated[/]" if info["truncated"] else "complete"
+        rows.append(("file", f"{info['file_bytes']:,} bytes, {info['compression'] or 'no'} "
+                     f"compression, {state}"))
+    for k, v in rows:
+        t.add_row(k, str(v))
+    console.print(t)
+
+
+def register(app) -> None:
+    app.command("info")(info_cmd)

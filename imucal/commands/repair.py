@@ -1,0 +1,45 @@
+"""`imucal repair`: rewrite a session whose writer died (no summary, cut-short chunk)."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from imucal.commands.common import console
+from imucal.errors import ImucalError
+from imucal.io.session_reader import read_session
+from imucal.io.session_writer import write_session
+
+
+def repair_cmd(
+    broken: Annotated[Path, typer.Argument(help="The damaged or unfinished session .mcap.",
+                                           show_default=False)],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Where to write the complete "
+                                         "session (never over the input).", show_default=False)],
+) -> None:
+    """Recover a session cut short by a crash, power loss or an unplugged cable.
+
+    Every complete chunk is kept (CRC-checked) and written as a complete, indexed file."""
+    if output.exists() and output.resolve() == broken.resolve():
+        raise ImucalError("the output is the input file; write the repaired copy elsewhere")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        session = read_session(broken, verify=True)
+    write_session(output, session)
+    if session.truncated:
+        problem = session.metadata.get("_reader", {}).get("problem", "truncated")
+        console.print(
+            f"[yellow]repaired[/] {broken.name}: {problem}. Recovered {session.samples:,} "
+            f"samples ({session.recovered_bytes:,} of {session.file_bytes:,} bytes); wrote "
+            f"{output}"
+        )
+    else:
+        console.print(f"[green]{broken.name} was complete[/]; wrote an identical session to "
+                      f"{output} ({session.samples:,} samples)")
+
+
+def register(app) -> None:
+    app.command("repair")(repair_cmd)

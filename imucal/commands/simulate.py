@@ -1,0 +1,79 @@
+"""`imucal simulate`: make a session with known truth, no hardware needed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from imucal.commands.common import console
+from imucal.errors import ImucalError
+from imucal.io.simulator import SCENARIOS, SimSettings, simulate
+
+
+def simulate_cmd(
+    scenario: Annotated[str, typer.Argument(
+        help="static (a long still recording for drift/Allan), six-position (axis up/down "
+        "poses), multi-position (N poses of random orientation with hand moves between them), "
+        "or flight (smooth ±60° roll/pitch manoeuvres with linear acceleration and motor "
+        "vibration).", show_default=False)],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.mcap).",
+                                         show_default=False)],
+    seed: Annotated[int, typer.Option(help="Random seed: the same seed gives the same sensor "
+                                           "errors, motion and noise.")] = 0,
+    rate: Annotated[float | None, typer.Option(
+        help="Sample rate, Hz (1000/(1+SMPLRT_DIV)); default 100, flight 200.")] = None,
+    duration: Annotated[float | None, typer.Option(
+        help="Length in s for static (default 600) and flight (default 120).")] = None,
+    poses: Annotated[int | None, typer.Option(help="multi-position: number of poses.")] = None,
+    samples_per_pose: Annotated[int | None, typer.Option(
+        help="six/multi-position: samples held in each pose (the thesis used 4000).")] = None,
+    dlpf: Annotated[int, typer.Option(help="DLPF_CFG 0..6 (3 = 44 Hz bandwidth).")] = 3,
+    accel_range: Annotated[int | None, typer.Option(
+        help="Accelerometer range, g: 2, 4, 8, 16 (default 2, flight 8).")] = None,
+    gyro_range: Annotated[int | None, typer.Option(
+        help="Gyro range, deg/s: 250, 500, 1000, 2000 (default 250, flight 500).")] = None,
+    latitude: Annotated[float, typer.Option(
+        help="Latitude, deg: sets local gravity and the Earth-rate the gyro senses.")] = 50.45,
+    gaps: Annotated[int, typer.Option(help="Dropouts to inject (1–50 samples each).")] = 0,
+    ideal: Annotated[bool, typer.Option("--ideal", help="A sensor without offset, scale or "
+                                        "cross-axis errors (noise stays).")] = False,
+    compression: Annotated[str, typer.Option(help="Chunk compression: lz4, zstd or none.")]
+    = "lz4",
+) -> None:
+    """Simulate an MPU-6050 recording, with its ground truth, into a session file.
+
+    The sensor gets errors drawn within datasheet tolerances, datasheet noise shaped by the
+    DLPF, bias random walk, temperature drift, the Earth's rotation and local gravity. Truth
+    (attitude, rates, the true errors and noise parameters) is stored in the session for tests
+    and evaluation."""
+    if scenario not in SCENARIOS:
+        raise ImucalError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
+    if compression not in ("lz4", "zstd", "none"):
+        raise ImucalError("--compression must be lz4, zstd or none")
+    settings = SimSettings(
+        scenario=scenario, seed=seed, rate_hz=rate, duration_s=duration, poses=poses,
+        samples_per_pose=samples_per_pose, dlpf_cfg=dlpf, accel_range_g=accel_range,
+        gyro_range_dps=gyro_range, latitude_deg=latitude, gaps=gaps, errors=not ideal,
+    )
+    sim = simulate(settings)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
+                  TimeRemainingColumn(), console=console, transient=True,
+                  disable=sim.n_out < 200_000) as progress:
+        task = progress.add_task(scenario, total=sim.n_out)
+        n = sim.write(output, compression="" if compression == "none" else compression,
+                      progress=lambda k: progress.update(task, completed=k))
+    cfg = sim.config
+    console.print(
+        f"[green]wrote[/] {output}: {scenario}, {n} samples, "
+        f"{n / sim.true_rate:.1f} s at {cfg.rate_hz:g} Hz (±{cfg.accel_range_g} g, "
+        f"±{cfg.gyro_range_dps} deg/s, DLPF {cfg.dlpf_cfg}), "
+        f"{len(sim.pose_annotations())} pose annotation(s), ground truth included"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    app.command("simulate")(simulate_cmd)

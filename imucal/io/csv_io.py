@@ -1,0 +1,180 @@
+"""The contract CSV (design.md §3): read with unit options, write in SI units."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from imucal import mpu6050
+from imucal.errors import ImucalError
+from imucal.io.imu_data import ImuData
+
+REQUIRED = ("t", "ax", "ay", "az", "gx", "gy", "gz")
+ACCEL_UNITS = ("mps2", "g", "counts")
+GYRO_UNITS = ("rads", "dps", "counts")
+
+
+@dataclass
+class CsvUnits:
+    """How to read a contract CSV's values (design.md §3)."""
+
+    accel_unit: str = "mps2"
+    gyro_unit: str = "rads"
+    accel_range: int = 2
+    """g; used with accel_unit 'counts'."""
+    gyro_range: int = 250
+    """deg/s; used with gyro_unit 'counts'."""
+
+    def check(self) -> None:
+        if self.accel_unit not in ACCEL_UNITS:
+            raise ImucalError(
+                f"--accel-unit {self.accel_unit!r} is not known; use one of {', '.join(ACCEL_UNITS)}")
+        if self.gyro_unit not in GYRO_UNITS:
+            raise ImucalError(
+                f"--gyro-unit {self.gyro_unit!r} is not known; use one of {', '.join(GYRO_UNITS)}")
+        if self.accel_range not in mpu6050.ACCEL_RANGES:
+            raise ImucalError(f"--accel-range must be one of {mpu6050.ACCEL_RANGES} (g)")
+        if self.gyro_range not in mpu6050.GYRO_RANGES:
+            raise ImucalError(f"--gyro-range must be one of {mpu6050.GYRO_RANGES} (deg/s)")
+
+    def accel_factor(self) -> float:
+        """m/s² per unit of the file."""
+        return {"mps2": 1.0, "g": mpu6050.G0,
+                "counts": mpu6050.accel_scale(self.accel_range)}[self.accel_unit]
+
+    def gyro_factor(self) -> float:
+        """rad/s per unit of the file."""
+        return {"rads": 1.0, "dps": math.pi / 180.0,
+                "counts": mpu6050.gyro_scale(self.gyro_range)}[self.gyro_unit]
+
+
+def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.DataFrame, dict]:
+    if not path.exists():
+        raise ImucalError(f"{path}: no such file")
+    if path.stat().st_size == 0:
+        raise ImucalError(f"{path}: the file is empty; expected a header row ({', '.join(required)})")
+    try:
+        df = pd.read_csv(path, sep=",", skipinitialspace=True, comment="#")
+    except pd.errors.EmptyDataError:
+        raise ImucalError(f"{path}: no header row; expected columns {', '.join(required)}") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ImucalError(f"{path}: not a readable CSV ({first})") from None
+    cols = {str(c).strip().lower(): c for c in df.columns}
+    missing = [c for c in required if c not in cols]
+    if missing:
+        raise ImucalError(
+            f"{path.name}: {what} CSV lacks column(s) {', '.join(missing)} "
+            f"(has: {', '.join(cols) or 'none'}); the header must name {', '.join(required)}"
+        )
+    if len(df) == 0:
+        raise ImucalError(f"{path.name}: the CSV has a header but no data rows")
+    return df, cols
+
+
+def _numeric(df: pd.DataFrame, cols: dict, name: str, path: Path) -> np.ndarray:
+    col = df[cols[name]]
+    values = pd.to_numeric(col, errors="coerce").to_numpy(dtype=np.float64)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raw = col.iloc[i]
+        kind = "is empty or NaN" if pd.isna(raw) or str(raw).strip().lower() in ("nan", "") \
+            else f"is not a number ({str(raw)[:20]!r})"
+        raise ImucalError(
+            f"{path.name}: line {i + 2}, column {name} {kind}; fix or remove that row "
+            f"({int(bad.sum())} bad value(s) in {name})"
+        )
+    return values
+
+
+def check_time(t: np.ndarray, path: Path) -> None:
+    d = np.diff(t)
+    if d.size and (d <= 0).any():
+        i = int(np.flatnonzero(d <= 0)[0]) + 1
+        raise ImucalError(
+            f"{path.name}: time goes {'backwards' if d[i - 1] < 0 else 'nowhere'} at line {i + 2} "
+            f"(t = {t[i - 1]:.6g} then {t[i]:.6g}); t must increase strictly — sort the rows or "
+            "remove duplicates"
+        )
+
+
+def gaps_from_time(t: np.ndarray) -> tuple[np.ndarray, float]:
+    """(gaps G×2, rate Hz) for timestamps with possible dropouts: an interval longer than 1.5
+    median periods is a gap of round(dt/period) − 1 samples."""
+    d = np.diff(t)
+    if d.size == 0:
+        return np.zeros((0, 2), np.int64), float("nan")
+    period = float(np.median(d))
+    idx = np.flatnonzero(d > 1.5 * period)
+    missing = np.rint(d[idx] / period).astype(np.int64) - 1
+    gaps = np.stack([idx + 1, missing], axis=-1).astype(np.int64)
+    regular = np.ones(d.size, bool)
+    regular[idx] = False
+    rate = 1.0 / float(np.mean(d[regular])) if regular.any() else 1.0 / period
+    return gaps, rate
+
+
+def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
+    """Read a contract CSV (columns by name, any case and order) into SI units."""
+    path = Path(path)
+    units = units or CsvUnits()
+    units.check()
+    df, cols = _read_table(path, REQUIRED, "IMU")
+    t = _numeric(df, cols, "t", path)
+    check_time(t, path)
+    fa, fg = units.accel_factor(), units.gyro_factor()
+    accel = np.stack([_numeric(df, cols, c, path) for c in ("ax", "ay", "az")], axis=-1) * fa
+    gyro = np.stack([_numeric(df, cols, c, path) for c in ("gx", "gy", "gz")], axis=-1) * fg
+    temp = _numeric(df, cols, "temp", path) if "temp" in cols else None
+    gaps, rate = gaps_from_time(t)
+    return ImuData(t=t - t[0], accel=accel, gyro=gyro, temp=temp, rate_hz=rate, source="csv",
+                   name=path.name, gaps=gaps)
+
+
+def read_reference_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """A reference (ground-truth) CSV: t (s) and q N×4 (scalar first, sensor→world)."""
+    path = Path(path)
+    df, cols = _read_table(path, ("t", "qw", "qx", "qy", "qz"), "reference")
+    t = _numeric(df, cols, "t", path)
+    check_time(t, path)
+    q = np.stack([_numeric(df, cols, c, path) for c in ("qw", "qx", "qy", "qz")], axis=-1)
+    norm = np.linalg.norm(q, axis=-1)
+    if (np.abs(norm - 1) > 0.01).any():
+        i = int(np.flatnonzero(np.abs(norm - 1) > 0.01)[0])
+        raise ImucalError(f"{path.name}: line {i + 2}: quaternion norm {norm[i]:.4g}, expected 1")
+    return t, q / norm[:, None]
+
+
+def write_imu_csv(path: str | Path, data: ImuData) -> None:
+    """Write t, ax, ay, az, gx, gy, gz, temp in SI units (temp empty when unknown)."""
+    cols = {"t": data.t}
+    for i, c in enumerate(("ax", "ay", "az")):
+        cols[c] = data.accel[:, i]
+    for i, c in enumerate(("gx", "gy", "gz")):
+        cols[c] = data.gyro[:, i]
+    cols["temp"] = data.temp if data.temp is not None else np.full(data.n, np.nan)
+    _write(path, cols)
+
+
+def write_reference_csv(path: str | Path, t: np.ndarray, q: np.ndarray) -> None:
+    _write(path, {"t": t, "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]})
+
+
+def _write(path, cols: dict[str, np.ndarray]) -> None:
+    df = pd.DataFrame(cols)
+    fmt = {c: "%.9g" for c in cols}
+    fmt["t"] = "%.6f"
+    out = pd.DataFrame({c: _fmt(v, fmt[c]) for c, v in cols.items()})
+    del df
+    out.to_csv(path, index=False)
+
+
+def _fmt(values: np.ndarray, fmt: str) -> np.ndarray:
+    out = np.char.mod(fmt, values)
+    out[~np.isfinite(values)] = ""
+    return out

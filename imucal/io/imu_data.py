@@ -1,0 +1,131 @@
+"""IMU data in SI units, as every analysis command receives it (from a session or a CSV)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from imucal import mpu6050
+from imucal.algo.timebase import fit_timebase
+from imucal.io.session import SensorConfig, Session, unwrap_counter
+
+
+@dataclass
+class PoseSpan:
+    """A still pose, as sample indices [start, stop)."""
+
+    pose: int
+    start: int
+    stop: int
+    label: str = ""
+    expected_up: list[float] | None = None
+
+
+@dataclass
+class ImuData:
+    """Samples in SI units, sensor frame.
+
+    ``t`` s from the first sample; ``accel`` N×3 m/s²; ``gyro`` N×3 rad/s; ``temp`` °C or None.
+    ``gaps`` is G×2: (index i, samples missing between i−1 and i). ``truth_q`` (N×4, scalar first,
+    sensor→world) when the data has ground truth.
+    """
+
+    t: np.ndarray
+    accel: np.ndarray
+    gyro: np.ndarray
+    temp: np.ndarray | None
+    rate_hz: float
+    source: str
+    name: str
+    gaps: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    config: SensorConfig | None = None
+    truth_q: np.ndarray | None = None
+    truth_omega: np.ndarray | None = None
+    truth_params: dict | None = None
+    poses: list[PoseSpan] = field(default_factory=list)
+    saturated: np.ndarray | None = None
+    """N×6 bool: the raw count sat at an int16 limit (sessions only)."""
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0]) if self.n > 1 else 0.0
+
+    @property
+    def dropped(self) -> int:
+        return int(self.gaps[:, 1].sum()) if len(self.gaps) else 0
+
+    def segments(self) -> list[slice]:
+        """Contiguous runs of samples (no dropped samples inside), in order."""
+        cuts = [0, *self.gaps[:, 0].tolist(), self.n] if len(self.gaps) else [0, self.n]
+        return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+
+
+def gaps_from_counter(counter: np.ndarray) -> np.ndarray:
+    """(index, missing) for every jump of an unwrapped counter by more than one."""
+    d = np.diff(counter)
+    idx = np.flatnonzero(d > 1)
+    return np.stack([idx + 1, d[idx] - 1], axis=-1).astype(np.int64)
+
+
+def from_session(session: Session, name: str = "") -> ImuData:
+    """Convert raw counts to SI at the configured nominal sensitivities."""
+    cfg = session.config
+    counter = session.unwrapped_counter()
+    tb = fit_timebase(counter, session.device_time_us)
+    raw = session.raw
+    accel = raw[:, 0:3] * cfg.accel_scale
+    gyro = raw[:, 4:7] * cfg.gyro_scale
+    temp = mpu6050.temperature_c(raw[:, 3].astype(np.float64))
+    sat = np.concatenate([raw[:, 0:3], raw[:, 4:7]], axis=1)
+    saturated = (sat == 32767) | (sat == -32768)
+    rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
+    notes = []
+    if not tb.fitted and session.samples > 1:
+        notes.append("device timestamps are irregular; using them as they are")
+    truth_q = truth_omega = None
+    if session.truth is not None and session.samples:
+        tc = _unwrap_like(session.truth.counter, counter)
+        pos = np.searchsorted(tc, counter)
+        pos = np.clip(pos, 0, len(tc) - 1)
+        ok = tc[pos] == counter
+        truth_q = np.full((session.samples, 4), np.nan)
+        truth_omega = np.full((session.samples, 3), np.nan)
+        truth_q[ok] = session.truth.q[pos[ok]]
+        truth_omega[ok] = session.truth.omega[pos[ok]]
+    poses = []
+    for p in session.poses:
+        a = int(np.searchsorted(counter, p.start_counter, side="left"))
+        b = int(np.searchsorted(counter, p.stop_counter, side="right"))
+        if b > a:
+            poses.append(PoseSpan(p.pose, a, b, p.label, p.expected_up))
+    return ImuData(
+        t=tb.t,
+        accel=accel,
+        gyro=gyro,
+        temp=temp,
+        rate_hz=float(rate),
+        source=cfg.source,
+        name=name or (session.path.name if session.path else ""),
+        gaps=gaps_from_counter(counter),
+        config=cfg,
+        truth_q=truth_q,
+        truth_omega=truth_omega,
+        truth_params=session.truth_params,
+        poses=poses,
+        saturated=saturated,
+        notes=notes,
+    )
+
+
+def _unwrap_like(truth_counter: np.ndarray, counter: np.ndarray) -> np.ndarray:
+    """The truth channel's counter on the same unwrapped scale as the sample counter."""
+    tc = unwrap_counter(truth_counter)
+    if tc.size and counter.size and tc[0] + (1 << 31) < counter[0]:
+        tc += ((counter[0] - tc[0]) >> 32) << 32  # truth began before a rollover the samples saw
+    return tc

@@ -1,0 +1,310 @@
+"""Low-level MCAP record encoding and decoding (https://mcap.dev/spec), just what sessions need.
+
+Small records (header, schema, channel, metadata, summary) are packed and parsed with
+``struct``; chunks carry the bulk of the data and are built and read as whole byte blocks.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+MAGIC = b"\x89MCAP0\r\n"
+
+OP_HEADER = 0x01
+OP_FOOTER = 0x02
+OP_SCHEMA = 0x03
+OP_CHANNEL = 0x04
+OP_MESSAGE = 0x05
+OP_CHUNK = 0x06
+OP_MESSAGE_INDEX = 0x07
+OP_CHUNK_INDEX = 0x08
+OP_ATTACHMENT = 0x09
+OP_ATTACHMENT_INDEX = 0x0A
+OP_STATISTICS = 0x0B
+OP_METADATA = 0x0C
+OP_METADATA_INDEX = 0x0D
+OP_SUMMARY_OFFSET = 0x0E
+OP_DATA_END = 0x0F
+
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_REC_HEAD = struct.Struct("<BQ")
+FOOTER_SIZE = 1 + 8 + 8 + 8 + 4
+
+
+# ----------------------------------------------------------------------------- encoding
+def record(opcode: int, body: bytes) -> bytes:
+    """One record: opcode, u64 length, body."""
+    return _REC_HEAD.pack(opcode, len(body)) + body
+
+
+def pstr(value: str) -> bytes:
+    """A u32-length-prefixed UTF-8 string."""
+    raw = value.encode("utf-8")
+    return _U32.pack(len(raw)) + raw
+
+
+def pbytes32(value: bytes) -> bytes:
+    return _U32.pack(len(value)) + value
+
+
+def string_map(values: dict[str, str]) -> bytes:
+    """A map<string,string>: u32 byte length, then key/value strings."""
+    body = b"".join(pstr(k) + pstr(v) for k, v in values.items())
+    return _U32.pack(len(body)) + body
+
+
+def id_map(values: dict[int, int]) -> bytes:
+    """A map<u16,u64> (channel id to count or offset)."""
+    body = b"".join(_U16.pack(k) + _U64.pack(v) for k, v in values.items())
+    return _U32.pack(len(body)) + body
+
+
+def header(profile: str, library: str) -> bytes:
+    return record(OP_HEADER, pstr(profile) + pstr(library))
+
+
+def schema(schema_id: int, name: str, encoding: str, data: bytes) -> bytes:
+    return record(OP_SCHEMA, _U16.pack(schema_id) + pstr(name) + pstr(encoding) + pbytes32(data))
+
+
+def channel(channel_id: int, schema_id: int, topic: str, encoding: str) -> bytes:
+    body = _U16.pack(channel_id) + _U16.pack(schema_id) + pstr(topic) + pstr(encoding)
+    return record(OP_CHANNEL, body + string_map({}))
+
+
+def metadata(name: str, values: dict[str, str]) -> bytes:
+    return record(OP_METADATA, pstr(name) + string_map(values))
+
+
+def chunk(start_ns: int, end_ns: int, raw_size: int, crc: int, compression: str, data: bytes):
+    """The chunk record for already-compressed ``data`` of ``raw_size`` uncompressed bytes."""
+    head = struct.pack("<QQQI", start_ns, end_ns, raw_size, crc) + pstr(compression)
+    body_len = len(head) + 8 + len(data)
+    return _REC_HEAD.pack(OP_CHUNK, body_len) + head + _U64.pack(len(data)), data
+
+
+def chunk_index(start_ns, end_ns, offset, length, compression, compressed, uncompressed) -> bytes:
+    body = (
+        struct.pack("<QQQQ", start_ns, end_ns, offset, length)
+        + id_map({})
+        + _U64.pack(0)
+        + pstr(compression)
+        + struct.pack("<QQ", compressed, uncompressed)
+    )
+    return record(OP_CHUNK_INDEX, body)
+
+
+def statistics(message_count, schema_count, channel_count, metadata_count, chunk_count,
+               start_ns, end_ns, per_channel: dict[int, int]) -> bytes:
+    body = struct.pack(
+        "<QHIIIIQQ", message_count, schema_count, channel_count, 0, metadata_count, chunk_count,
+        start_ns, end_ns,
+    )
+    return record(OP_STATISTICS, body + id_map(per_channel))
+
+
+def metadata_index(offset: int, length: int, name: str) -> bytes:
+    return record(OP_METADATA_INDEX, _U64.pack(offset) + _U64.pack(length) + pstr(name))
+
+
+def summary_offset(group_opcode: int, start: int, length: int) -> bytes:
+    return record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", group_opcode, start, length))
+
+
+def data_end(crc: int = 0) -> bytes:
+    return record(OP_DATA_END, _U32.pack(crc))
+
+
+def footer(summary_start: int, summary_offset_start: int, crc: int = 0) -> bytes:
+    return record(OP_FOOTER, struct.pack("<QQI", summary_start, summary_offset_start, crc))
+
+
+# ----------------------------------------------------------------------------- compression
+def compress(data: bytes, compression: str) -> bytes:
+    if compression == "":
+        return data
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.compress(data, compression_level=0, store_size=True)
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdCompressor(level=1).compress(data)
+    raise ValueError(f"unknown compression {compression!r}")
+
+
+def decompress(data, compression: str, size: int) -> bytes:
+    """Decompress a chunk's records; ``size`` is the uncompressed size the chunk declares."""
+    if compression == "":
+        return bytes(data)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+# ----------------------------------------------------------------------------- decoding
+class Cursor:
+    """Reads little-endian fields from a bytes-like object, from a position."""
+
+    __slots__ = ("buf", "pos")
+
+    def __init__(self, buf, pos: int = 0):
+        self.buf = buf
+        self.pos = pos
+
+    def u8(self) -> int:
+        v = self.buf[self.pos]
+        self.pos += 1
+        return v
+
+    def u16(self) -> int:
+        (v,) = _U16.unpack_from(self.buf, self.pos)
+        self.pos += 2
+        return v
+
+    def u32(self) -> int:
+        (v,) = _U32.unpack_from(self.buf, self.pos)
+        self.pos += 4
+        return v
+
+    def u64(self) -> int:
+        (v,) = _U64.unpack_from(self.buf, self.pos)
+        self.pos += 8
+        return v
+
+    def raw(self, n: int):
+        if self.pos + n > len(self.buf):
+            raise ValueError("field runs past the end of its record")
+        v = self.buf[self.pos : self.pos + n]
+        self.pos += n
+        return v
+
+    def str(self) -> str:
+        return bytes(self.raw(self.u32())).decode("utf-8")
+
+    def bytes32(self) -> bytes:
+        return bytes(self.raw(self.u32()))
+
+    def bytes64(self):
+        return self.raw(self.u64())
+
+    def string_map(self) -> dict[str, str]:
+        end = self.pos + 4 + self.u32()
+        out = {}
+        while self.pos < end:
+            k = self.str()
+            out[k] = self.str()
+        return out
+
+    def id_map(self) -> dict[int, int]:
+        end = self.pos + 4 + self.u32()
+        out = {}
+        while self.pos < end:
+            k = self.u16()
+            out[k] = self.u64()
+        return out
+
+
+@dataclass
+class SchemaRecord:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass
+class ChannelRecord:
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+
+
+@dataclass
+class ChunkHeader:
+    start_ns: int
+    end_ns: int
+    uncompressed_size: int
+    crc: int
+    compression: str
+    data: memoryview
+
+
+def parse_schema(body) -> SchemaRecord:
+    c = Cursor(body)
+    return SchemaRecord(c.u16(), c.str(), c.str(), c.bytes32())
+
+
+def parse_channel(body) -> ChannelRecord:
+    c = Cursor(body)
+    return ChannelRecord(c.u16(), c.u16(), c.str(), c.str())
+
+
+def parse_metadata(body) -> tuple[str, dict[str, str]]:
+    c = Cursor(body)
+    return c.str(), c.string_map()
+
+
+def parse_chunk(body) -> ChunkHeader:
+    c = Cursor(body)
+    start, end, size, crc = c.u64(), c.u64(), c.u64(), c.u32()
+    compression = c.str()
+    data = c.bytes64()
+    return ChunkHeader(start, end, size, crc, compression, data)
+
+
+def parse_statistics(body) -> dict[int, int]:
+    """Per-channel message counts of a Statistics record."""
+    c = Cursor(body, 8 + 2 + 4 * 4 + 16)
+    return c.id_map()
+
+
+def parse_footer(buf) -> tuple[int, int] | None:
+    """(summary_start, summary_offset_start) if ``buf`` ends with a valid footer and magic."""
+    n = len(buf)
+    if n < len(MAGIC) * 2 + FOOTER_SIZE or bytes(buf[n - 8 :]) != MAGIC:
+        return None
+    pos = n - 8 - FOOTER_SIZE
+    op, length = _REC_HEAD.unpack_from(buf, pos)
+    if op != OP_FOOTER or length != FOOTER_SIZE - 9:
+        return None
+    start, offset_start, _crc = struct.unpack_from("<QQI", buf, pos + 9)
+    return start, offset_start
+
+
+def iter_records(buf, pos: int, end: int | None = None) -> Iterator[tuple[int, int, int]]:
+    """Walk records from ``pos``: yields (opcode, body_start, body_length).
+
+    Stops at ``end`` (default: end of buffer). A record that does not fit raises ``Truncated``
+    carrying the offset where the incomplete record starts.
+    """
+    end = len(buf) if end is None else end
+    while pos < end:
+        if pos + 9 > end:
+            raise Truncated(pos)
+        op, length = _REC_HEAD.unpack_from(buf, pos)
+        body = pos + 9
+        if body + length > end:
+            raise Truncated(pos)
+        yield op, body, length
+        pos = body + length
+
+
+class Truncated(Exception):
+    """A record is cut short; ``offset`` is where it starts."""
+
+    def __init__(self, offset: int):
+        super().__init__(offset)
+        self.offset = offset

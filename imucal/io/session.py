@@ -1,0 +1,150 @@
+"""A recorded session as stored: raw MPU-6050 counts, device counter and timestamps, the sensor
+configuration, pose annotations and (for simulated sessions) ground truth."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from imucal import mpu6050
+
+
+@dataclass
+class SensorConfig:
+    """How the sensor was set up for a recording (stored in the "imucal.config" metadata record)."""
+
+    accel_range_g: int = 2
+    gyro_range_dps: int = 250
+    dlpf_cfg: int = 3
+    smplrt_div: int = 9
+    rate_hz: float = 100.0
+    """Nominal sample rate, Hz (from the divider, or as the user stated it for text captures)."""
+    i2c_address: int = mpu6050.DEFAULT_ADDRESS
+    source: str = "unknown"
+    """Where the samples came from: sim, serial, serial-text, i2c, csv."""
+    firmware_version: str = ""
+    host: str = ""
+    start_time: str = ""
+    """ISO 8601 time of the first sample (UTC)."""
+    device: str = "MPU-6050"
+    note: str = ""
+
+    def to_metadata(self) -> dict[str, str]:
+        out = {}
+        for k, v in asdict(self).items():
+            out[k] = hex(v) if k == "i2c_address" else str(v)
+        return out
+
+    @classmethod
+    def from_metadata(cls, values: dict[str, str]) -> SensorConfig:
+        cfg = cls()
+        for f in fields(cls):
+            if f.name not in values:
+                continue
+            raw = values[f.name]
+            try:
+                if f.name == "i2c_address":
+                    setattr(cfg, f.name, int(raw, 0))
+                elif f.type in ("int", int):
+                    setattr(cfg, f.name, int(raw))
+                elif f.type in ("float", float):
+                    setattr(cfg, f.name, float(raw))
+                else:
+                    setattr(cfg, f.name, raw)
+            except ValueError:
+                pass  # keep the default; the raw string stays visible in `imucal info`
+        return cfg
+
+    @property
+    def accel_scale(self) -> float:
+        """m/s² per LSB."""
+        return mpu6050.accel_scale(self.accel_range_g)
+
+    @property
+    def gyro_scale(self) -> float:
+        """rad/s per LSB."""
+        return mpu6050.gyro_scale(self.gyro_range_dps)
+
+
+@dataclass
+class Truth:
+    """Ground truth per sample (simulated sessions): counter, attitude q (N×4, scalar first,
+    sensor→world), true body rate omega (N×3, rad/s, sensor frame)."""
+
+    counter: np.ndarray
+    q: np.ndarray
+    omega: np.ndarray
+
+
+@dataclass
+class Pose:
+    """A pose annotation: samples ``start``..``stop`` (device counters, inclusive) were still."""
+
+    pose: int
+    start_counter: int
+    stop_counter: int
+    label: str = ""
+    expected_up: list[float] | None = None
+
+    def to_json(self) -> str:
+        d = asdict(self)
+        if d["expected_up"] is None:
+            del d["expected_up"]
+        return json.dumps(d)
+
+
+@dataclass
+class Session:
+    """The raw content of a session file."""
+
+    config: SensorConfig
+    raw: np.ndarray
+    """N×7 int16: accel x y z, temperature, gyro x y z (register order), raw counts."""
+    counter: np.ndarray
+    """N uint32: the device's sample counter."""
+    device_time_us: np.ndarray
+    """N uint64: the device timestamp, µs."""
+    log_time_ns: np.ndarray
+    """N uint64: the host time at which the sample was logged, ns since the Unix epoch."""
+    truth: Truth | None = None
+    truth_params: dict | None = None
+    poses: list[Pose] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    channels: list[dict] = field(default_factory=list)
+    path: Path | None = None
+    truncated: bool = False
+    recovered_bytes: int = 0
+    file_bytes: int = 0
+    compression: str = ""
+
+    @property
+    def samples(self) -> int:
+        return int(self.raw.shape[0])
+
+    def unwrapped_counter(self) -> np.ndarray:
+        """The device counter as int64, unwrapped across 2³² rollovers, starting where it starts."""
+        return unwrap_counter(self.counter)
+
+    @property
+    def dropped(self) -> int:
+        """Samples lost, from gaps in the device counter."""
+        c = self.unwrapped_counter()
+        if c.size < 2:
+            return 0
+        return int(c[-1] - c[0] + 1 - c.size)
+
+
+def unwrap_counter(counter: np.ndarray) -> np.ndarray:
+    """uint32 device counter → int64, continuing across rollovers (steps taken modulo 2³²)."""
+    c = np.asarray(counter, dtype=np.int64)
+    if c.size == 0:
+        return c
+    steps = np.diff(c) % (1 << 32)
+    out = np.empty_like(c)
+    out[0] = c[0]
+    np.cumsum(steps, out=out[1:])
+    out[1:] += c[0]
+    return out

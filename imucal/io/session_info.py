@@ -1,0 +1,64 @@
+"""What `imucal info` reports about a recording (contract keys in design.md §3)."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from imucal.io.csv_io import CsvUnits
+from imucal.io.imu_data import from_session
+from imucal.io.load import is_session_file, load_imu
+from imucal.io.session_reader import read_session
+
+
+def describe(path: str | Path, units: CsvUnits | None = None) -> dict:
+    """Summary of a session or CSV: samples, duration_s, rate_hz, dropped, source, and more."""
+    path = Path(path)
+    if path.suffix.lower() == ".mcap" or is_session_file(path):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            session = read_session(path)
+        data = from_session(session)
+        info = {
+            "file": str(path),
+            "format": "imucal session (MCAP)",
+            "file_bytes": session.file_bytes,
+            "compression": session.compression,
+            "truncated": session.truncated,
+            "recovered_bytes": session.recovered_bytes,
+            "truncation": session.metadata.get("_reader", {}).get("problem", ""),
+            "config": asdict(session.config),
+            "channels": session.channels,
+            "has_truth": session.truth is not None,
+            "truth_params": bool(session.truth_params),
+            "poses": len(session.poses),
+        }
+        if session.samples == 0:
+            info.update(samples=0, duration_s=0.0, rate_hz=None, dropped=0,
+                        source=session.config.source, gaps=[])
+            return info
+    else:
+        data = load_imu(path, units)
+        info = {"file": str(path), "format": "contract CSV", "file_bytes": path.stat().st_size,
+                "truncated": False, "config": None, "channels": [], "has_truth": False,
+                "poses": 0}
+    info.update(
+        samples=data.n,
+        duration_s=data.duration_s,
+        rate_hz=data.rate_hz,
+        nominal_rate_hz=data.config.rate_hz if data.config else None,
+        dropped=data.dropped,
+        gap_count=int(len(data.gaps)),
+        gaps=[{"index": int(i), "t": float(data.t[i]), "missing": int(m)}
+              for i, m in data.gaps[:100]],
+        source=data.source,
+        temperature_c=None if data.temp is None else
+        {"min": float(np.min(data.temp)), "max": float(np.max(data.temp)),
+         "mean": float(np.mean(data.temp))},
+        saturated_samples=int(data.saturated.any(axis=1).sum()) if data.saturated is not None
+        else 0,
+    )
+    return info

@@ -1,0 +1,273 @@
+"""Write sessions as MCAP files: fixed-size records built as numpy arrays, one channel per chunk.
+
+The writer can be fed incrementally (live capture) and flushed at any time; everything flushed
+survives a crash, because every chunk is complete on disk before the next one starts, and the
+configuration is written at the start of the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from imucal import __version__
+from imucal.io import mcap_records as mr
+from imucal.io import session_schema as ss
+from imucal.io.session import Pose, SensorConfig
+
+SAMPLE_CHANNEL = 1
+TRUTH_CHANNEL = 2
+POSE_CHANNEL = 3
+DEFAULT_CHUNK_SAMPLES = 16384
+DEFAULT_COMPRESSION = "lz4"
+
+
+class SessionWriter:
+    """Writes one session file.
+
+    ``compression`` is "lz4" (default: fastest to read), "zstd" (smaller) or "" (none).
+    Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        config: SensorConfig,
+        *,
+        truth_params: dict | None = None,
+        with_truth: bool = False,
+        compression: str = DEFAULT_COMPRESSION,
+        chunk_samples: int = DEFAULT_CHUNK_SAMPLES,
+    ) -> None:
+        self.path = Path(path)
+        self.compression = compression
+        self.chunk_samples = int(chunk_samples)
+        self._f = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._pos = 0
+        self._chunk_indexes: list[bytes] = []
+        self._metadata_index: list[bytes] = []
+        self._counts: dict[int, int] = {}
+        self._times = [None, None]
+        self._pending: dict[int, list[np.ndarray]] = {SAMPLE_CHANNEL: [], TRUTH_CHANNEL: []}
+        self._pending_n = {SAMPLE_CHANNEL: 0, TRUTH_CHANNEL: 0}
+        self._pending_poses: list[bytes] = []
+        self._pose_times: list[int] = []
+        self._closed = False
+
+        self._schemas = [
+            mr.schema(1, ss.SAMPLE_SCHEMA, "ros2msg", ss.SAMPLE_MSGDEF.encode()),
+            mr.schema(3, ss.POSE_SCHEMA, "jsonschema", ss.POSE_JSONSCHEMA.encode()),
+        ]
+        self._channels = [
+            mr.channel(SAMPLE_CHANNEL, 1, ss.SAMPLE_TOPIC, "cdr"),
+            mr.channel(POSE_CHANNEL, 3, ss.POSE_TOPIC, "json"),
+        ]
+        if with_truth:
+            self._schemas.append(mr.schema(2, ss.TRUTH_SCHEMA, "ros2msg", ss.TRUTH_MSGDEF.encode()))
+            self._channels.append(mr.channel(TRUTH_CHANNEL, 2, ss.TRUTH_TOPIC, "cdr"))
+        self._with_truth = with_truth
+
+        self._write(mr.MAGIC + mr.header(ss.PROFILE, f"imucal {__version__}"))
+        for rec in self._schemas + self._channels:
+            self._write(rec)
+        self._write_metadata(ss.CONFIG_METADATA, config.to_metadata())
+        if truth_params is not None:
+            values = {k: json.dumps(v) for k, v in truth_params.items()}
+            self._write_metadata(ss.TRUTH_METADATA, values)
+        self._f.flush()
+
+    # ------------------------------------------------------------------ public API
+    def write_samples(
+        self,
+        raw: np.ndarray,
+        counter: np.ndarray,
+        device_time_us: np.ndarray,
+        log_time_ns: np.ndarray,
+    ) -> None:
+        """Append samples: ``raw`` N×7 int16 (accel xyz, temperature, gyro xyz counts),
+        device ``counter`` (uint32), device time (µs), host log time (ns since the epoch)."""
+        n = len(raw)
+        if n == 0:
+            return
+        rec = np.empty(n, ss.SAMPLE_RECORD)
+        self._fill_header(rec, SAMPLE_CHANNEL, log_time_ns)
+        p = rec["payload"]
+        p["encap"] = ss.CDR_LE_HEADER
+        p["device_time_us"] = device_time_us
+        p["counter"] = counter
+        p["raw"] = raw
+        self._queue(SAMPLE_CHANNEL, rec)
+
+    def write_truth(
+        self, counter: np.ndarray, q: np.ndarray, omega: np.ndarray, log_time_ns: np.ndarray
+    ) -> None:
+        """Append ground truth: attitude ``q`` (N×4, scalar first), body rate ``omega`` (N×3)."""
+        if not self._with_truth:
+            raise RuntimeError("SessionWriter was created without with_truth=True")
+        n = len(q)
+        if n == 0:
+            return
+        rec = np.empty(n, ss.TRUTH_RECORD)
+        self._fill_header(rec, TRUTH_CHANNEL, log_time_ns)
+        p = rec["payload"]
+        p["encap"] = ss.CDR_LE_HEADER
+        p["q"] = q
+        p["omega"] = omega
+        p["counter"] = counter
+        self._queue(TRUTH_CHANNEL, rec)
+
+    def write_pose(self, pose: Pose, log_time_ns: int) -> None:
+        """Append a pose annotation (JSON message on the pose channel)."""
+        data = pose.to_json().encode()
+        seq = self._counts.get(POSE_CHANNEL, 0)
+        head = struct.pack("<BQHIQQ", mr.OP_MESSAGE, 22 + len(data), POSE_CHANNEL, seq,
+                           log_time_ns, log_time_ns)
+        self._pending_poses.append(head + data)
+        self._pose_times.append(int(log_time_ns))
+        self._counts[POSE_CHANNEL] = seq + 1
+
+    def flush(self, sync: bool = False) -> None:
+        """Write everything buffered as complete chunks, and hand it to the OS (``sync``: to disk)."""
+        for ch in (SAMPLE_CHANNEL, TRUTH_CHANNEL):
+            self._emit(ch, force=True)
+        if self._pending_poses:
+            data = b"".join(self._pending_poses)
+            self._write_chunk(data, min(self._pose_times), max(self._pose_times))
+            self._pending_poses.clear()
+            self._pose_times.clear()
+        self._f.flush()
+        if sync:
+            os.fsync(self._f.fileno())
+
+    def close(self) -> None:
+        """Flush, then write the summary section and footer that make the file indexed."""
+        if self._closed:
+            return
+        self.flush()
+        self._write(mr.data_end(0))
+        summary_start = self._pos
+        groups: list[tuple[int, list[bytes]]] = [
+            (mr.OP_SCHEMA, self._schemas),
+            (mr.OP_CHANNEL, self._channels),
+            (mr.OP_STATISTICS, [self._statistics()]),
+            (mr.OP_CHUNK_INDEX, self._chunk_indexes),
+            (mr.OP_METADATA_INDEX, self._metadata_index),
+        ]
+        offsets = []
+        for op, recs in groups:
+            if not recs:
+                continue
+            start = self._pos
+            for r in recs:
+                self._write(r)
+            offsets.append(mr.summary_offset(op, start, self._pos - start))
+        offset_start = self._pos
+        for r in offsets:
+            self._write(r)
+        self._write(mr.footer(summary_start, offset_start, 0) + mr.MAGIC)
+        self._f.close()
+        self._closed = True
+
+    def abort(self) -> None:
+        """Close the file without a summary (as a crash would leave it); for tests and repair."""
+        if not self._closed:
+            self._f.close()
+            self._closed = True
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ internals
+    def _write(self, data: bytes) -> None:
+        self._f.write(data)
+        self._pos += len(data)
+
+    def _write_metadata(self, name: str, values: dict[str, str]) -> None:
+        rec = mr.metadata(name, values)
+        self._metadata_index.append(mr.metadata_index(self._pos, len(rec), name))
+        self._write(rec)
+
+    def _fill_header(self, rec: np.ndarray, channel: int, log_time_ns: np.ndarray) -> None:
+        seq0 = self._counts.get(channel, 0)
+        n = len(rec)
+        rec["opcode"] = mr.OP_MESSAGE
+        rec["length"] = rec.dtype.itemsize - 9
+        rec["channel_id"] = channel
+        rec["sequence"] = np.arange(seq0, seq0 + n, dtype=np.uint64).astype(np.uint32)
+        rec["log_time"] = log_time_ns
+        rec["publish_time"] = log_time_ns
+        self._counts[channel] = seq0 + n
+
+    def _queue(self, channel: int, rec: np.ndarray) -> None:
+        self._pending[channel].append(rec)
+        self._pending_n[channel] += len(rec)
+        if self._pending_n[channel] >= self.chunk_samples:
+            self._emit(channel, force=False)
+
+    def _emit(self, channel: int, force: bool) -> None:
+        pending = self._pending[channel]
+        if not pending:
+            return
+        rec = pending[0] if len(pending) == 1 else np.concatenate(pending)
+        pending.clear()
+        n = len(rec)
+        full = n - n % self.chunk_samples if not force else n
+        for i in range(0, full, self.chunk_samples):
+            part = rec[i : i + self.chunk_samples]
+            lt = part["log_time"]
+            self._write_chunk(part.tobytes(), int(lt.min()), int(lt.max()))
+        rest = rec[full:]
+        self._pending_n[channel] = len(rest)
+        if len(rest):
+            pending.append(rest)
+
+    def _write_chunk(self, data: bytes, start_ns: int, end_ns: int) -> None:
+        comp = mr.compress(data, self.compression)
+        head, _ = mr.chunk(start_ns, end_ns, len(data), zlib.crc32(data), self.compression, comp)
+        offset = self._pos
+        self._write(head)
+        self._write(comp)
+        self._chunk_indexes.append(
+            mr.chunk_index(start_ns, end_ns, offset, self._pos - offset, self.compression,
+                           len(comp), len(data))
+        )
+        t0, t1 = self._times
+        self._times = [start_ns if t0 is None else min(t0, start_ns),
+                       end_ns if t1 is None else max(t1, end_ns)]
+
+    def _statistics(self) -> bytes:
+        t0, t1 = self._times
+        return mr.statistics(
+            sum(self._counts.values()), len(self._schemas), len(self._channels),
+            len(self._metadata_index), len(self._chunk_indexes), t0 or 0, t1 or 0,
+            {k: v for k, v in sorted(self._counts.items())},
+        )
+
+
+def write_session(path: str | Path, session, compression: str = DEFAULT_COMPRESSION) -> None:
+    """Write a whole :class:`~imucal.io.session.Session` (e.g. one recovered by the reader)."""
+    truth = session.truth
+    with SessionWriter(path, session.config, truth_params=session.truth_params,
+                       with_truth=truth is not None, compression=compression) as w:
+        t_first = int(session.log_time_ns[0]) if session.samples else 0
+        for p in session.poses:
+            w.write_pose(p, t_first)
+        for i in range(0, session.samples, 1 << 20):
+            s = slice(i, i + (1 << 20))
+            w.write_samples(session.raw[s], session.counter[s], session.device_time_us[s],
+                            session.log_time_ns[s])
+        if truth is not None and len(truth.counter):
+            # truth log times follow the samples with the same counter
+            pos = np.searchsorted(session.counter, truth.counter)
+            pos = np.clip(pos, 0, max(session.samples - 1, 0))
+            lt = session.log_time_ns[pos] if session.samples else np.zeros(len(truth.counter),
+                                                                           np.uint64)
+            w.write_truth(truth.counter, truth.q, truth.omega, lt)

@@ -1,0 +1,357 @@
+"""The MPU-6050 simulator: a source of sessions with known truth.
+
+The sensor is modelled as the chip works: an internal 1 kHz sample clock (with its own frequency
+error), the DLPF (2nd-order low-pass at the configured bandwidth) applied at that rate, decimation
+by SMPLRT_DIV + 1, int16 quantisation and saturation at the full-scale range. Errors, noise, bias
+random walk, temperature dependence, the Earth's rotation and local gravity come from
+:mod:`imucal.algo.sensor_model` and :mod:`imucal.algo.gravity`; motion from
+:mod:`imucal.algo.trajectory`. Generation runs in fixed blocks, so a session of any length (or a
+live stream for ``imucal capture --source sim``) is made in bounded memory.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field, replace
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+
+from imucal import mpu6050
+from imucal.algo import gravity as grav
+from imucal.algo import quaternion as quat
+from imucal.algo import trajectory as tj
+from imucal.algo.sensor_model import (
+    DATASHEET_TOLERANCES,
+    DEFAULT_NOISE,
+    NoiseSettings,
+    SensorErrors,
+    random_walk_steps,
+    white_sigma,
+)
+from imucal.errors import ImucalError
+from imucal.io.session import Pose, SensorConfig
+
+SCENARIOS = ("static", "six-position", "multi-position", "flight")
+INTERNAL_RATE_HZ = 1000.0
+BLOCK = 8192
+"""Internal samples generated per block (fixed, so results do not depend on how they are read)."""
+
+_DEFAULTS = {
+    # rate Hz, duration s, accel range g, gyro range dps
+    "static": (100.0, 600.0, 2, 250),
+    "six-position": (100.0, None, 2, 250),
+    "multi-position": (100.0, None, 2, 250),
+    "flight": (200.0, 120.0, 8, 500),
+}
+
+
+@dataclass
+class SimSettings:
+    """What to simulate. ``None`` means the scenario's default."""
+
+    scenario: str = "static"
+    seed: int = 0
+    rate_hz: float | None = None
+    duration_s: float | None = None
+    """static and flight: length of the session, s."""
+    poses: int | None = None
+    """multi-position: number of poses (default 26)."""
+    samples_per_pose: int | None = None
+    """six/multi-position: samples per held pose (default 4000, as in the thesis)."""
+    accel_range_g: int | None = None
+    gyro_range_dps: int | None = None
+    dlpf_cfg: int = 3
+    latitude_deg: float = 50.45
+    height_m: float = 180.0
+    gravity: float | None = None
+    """Local gravity, m/s²; default: normal gravity at the latitude and height."""
+    errors: bool = True
+    """Draw unit errors within datasheet tolerances (False: an ideal sensor)."""
+    noise: NoiseSettings = field(default_factory=lambda: DEFAULT_NOISE)
+    temp_c: float = 25.0
+    warmup_c: float | None = None
+    """Self-heating after power-up, °C (default: 0 for static, 1.5 otherwise)."""
+    warmup_tau_s: float = 300.0
+    temp_ref_c: float = 25.0
+    """Temperature at which the drawn biases hold."""
+    jitter_us: float = 30.0
+    """Spread of the device timestamp's latency, µs."""
+    gaps: int = 0
+    """Number of dropouts (each losing 1–50 consecutive samples) to put in the stream."""
+    start_time: str = "2026-01-01T00:00:00+00:00"
+
+
+@dataclass
+class SimBlock:
+    raw: np.ndarray
+    counter: np.ndarray
+    device_time_us: np.ndarray
+    log_time_ns: np.ndarray
+    q: np.ndarray
+    omega: np.ndarray
+    t: np.ndarray
+    """True sample instants, s since the start."""
+
+
+class Simulation:
+    """A configured simulated recording; iterate :meth:`blocks` to generate it."""
+
+    def __init__(self, settings: SimSettings):
+        s = settings
+        if s.scenario not in SCENARIOS:
+            raise ImucalError(
+                f"unknown scenario {s.scenario!r}; choose one of {', '.join(SCENARIOS)}"
+            )
+        rate, duration, arange, grange = _DEFAULTS[s.scenario]
+        s = replace(
+            s,
+            rate_hz=s.rate_hz or rate,
+            accel_range_g=s.accel_range_g or arange,
+            gyro_range_dps=s.gyro_range_dps or grange,
+            warmup_c=(0.0 if s.scenario == "static" else 1.5) if s.warmup_c is None
+            else s.warmup_c,
+        )
+        if s.accel_range_g not in mpu6050.ACCEL_RANGES:
+            raise ImucalError(f"accelerometer range must be one of {mpu6050.ACCEL_RANGES} g")
+        if s.gyro_range_dps not in mpu6050.GYRO_RANGES:
+            raise ImucalError(f"gyro range must be one of {mpu6050.GYRO_RANGES} deg/s")
+        if s.dlpf_cfg not in mpu6050.DLPF_TABLE:
+            raise ImucalError("DLPF setting must be 0..6")
+        if not 4.0 <= s.rate_hz <= INTERNAL_RATE_HZ:
+            raise ImucalError("simulated rate must be between 4 and 1000 Hz")
+        self.settings = s
+        self.rng = np.random.default_rng(s.seed)
+        self.div = mpu6050.divider_for_rate(s.rate_hz, s.dlpf_cfg)
+        self.step = max(1, round(INTERNAL_RATE_HZ / s.rate_hz))  # internal samples per output
+        self.nominal_rate = INTERNAL_RATE_HZ / self.step
+        self.gravity = s.gravity if s.gravity else grav.normal_gravity(s.latitude_deg, s.height_m)
+        self.earth_rate = grav.earth_rate_enu(s.latitude_deg)
+        self.errors = SensorErrors.draw(self.rng, DATASHEET_TOLERANCES) if s.errors \
+            else SensorErrors.ideal()
+        self.clock_error = self.rng.uniform(-0.01, 0.01) if s.errors else 0.0
+        self.host_clock_error = self.rng.uniform(-1e-3, 1e-3) if s.errors else 0.0
+        self.trajectory = self._trajectory()
+        self.internal_rate = INTERNAL_RATE_HZ * (1 + self.clock_error)
+        self.true_rate = self.internal_rate / self.step
+        self.n_out = int(math.floor(self.trajectory.duration * self.true_rate))
+        self.keep = self._gap_mask()
+        acc_bw, _, gyr_bw, _, _ = mpu6050.DLPF_TABLE[s.dlpf_cfg]
+        nyq = 0.5 * INTERNAL_RATE_HZ
+        self.sos_a = signal.butter(2, min(acc_bw, 0.9 * nyq) / nyq, output="sos")
+        self.sos_g = signal.butter(2, min(gyr_bw, 0.9 * nyq) / nyq, output="sos")
+        self.config = SensorConfig(
+            accel_range_g=s.accel_range_g,
+            gyro_range_dps=s.gyro_range_dps,
+            dlpf_cfg=s.dlpf_cfg,
+            smplrt_div=self.div,
+            rate_hz=self.nominal_rate,
+            source="sim",
+            firmware_version=f"simulator {s.scenario}",
+            host="simulator",
+            start_time=s.start_time,
+            note=f"simulated {s.scenario} session, seed {s.seed}",
+        )
+
+    # ---------------------------------------------------------------- scenario motion
+    def _trajectory(self):
+        s, rng = self.settings, self.rng
+        _, default_duration, _, _ = _DEFAULTS[s.scenario]
+        spp = s.samples_per_pose or 4000
+        hold_s = spp / s.rate_hz + 0.4  # margins trimmed from the annotation below
+        if s.scenario == "static":
+            up = np.array([0.0, 0.0, 1.0]) + rng.normal(0, 0.01, 3)
+            q0 = tj.q_up(up, rng.uniform(-np.pi, np.pi))
+            dur = s.duration_s or default_duration
+            return tj.Still(q0, dur, [tj.PoseSpan(0.0, dur, "still",
+                                                  quat.rotate_inverse(q0, [0, 0, 1.0]))])
+        if s.scenario in ("six-position", "multi-position"):
+            if s.scenario == "six-position":
+                ups = [(0, 0, 1), (0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)]
+                labels = ["z up", "z down", "x up", "x down", "y up", "y down"]
+                tilt = np.radians(1.5)
+                ups = [np.array(u, float) + rng.normal(0, tilt / 2, 3) for u in ups]
+            else:
+                n = s.poses or 26
+                if n < 1:
+                    raise ImucalError("--poses must be at least 1")
+                pts = tj.fibonacci_sphere(n) @ _random_rotation(rng).T
+                ups = list(pts[rng.permutation(n)])
+                labels = [f"pose {i + 1}" for i in range(n)]
+            qs = [tj.q_up(u, rng.uniform(-np.pi, np.pi)) for u in ups]
+            holds = hold_s + rng.uniform(0, 1.0, len(qs))
+            holds[0] += 20.0  # an initial still period, as imu_tk and the detector expect
+            moves = rng.uniform(2.0, 4.0, len(qs))
+            return tj.pose_sequence(qs, labels, holds, moves, rng)
+        # flight
+        dur = s.duration_s or default_duration
+        t_takeoff = min(5.0, 0.2 * dur)
+
+        def sines(total_amp: float, fmin: float, fmax: float, k: int = 3) -> tj.Sines:
+            w = rng.uniform(0.3, 1.0, k)
+            return tj.Sines(total_amp * w / w.sum(), rng.uniform(fmin, fmax, k),
+                            rng.uniform(0, 2 * np.pi, k), t_takeoff, 3.0)
+
+        harm = np.array([1.0, 2.0])
+        f_motor = rng.uniform(90.0, 160.0)
+        return tj.Flight(
+            roll=sines(np.radians(60), 0.05, 0.4),
+            pitch=sines(np.radians(60), 0.05, 0.4),
+            yaw=sines(np.radians(90), 0.02, 0.1),
+            yaw0=rng.uniform(-np.pi, np.pi),
+            accel_axes=[sines(2.0, 0.1, 0.6), sines(2.0, 0.1, 0.6), sines(1.0, 0.1, 0.6)],
+            vib_freq=f_motor * harm,
+            vib_accel_amp=rng.uniform(0.5, 3.0, (2, 3)) / harm[:, None],
+            vib_gyro_amp=np.radians(rng.uniform(0.1, 0.5, (2, 3))) / harm[:, None],
+            vib_phase=rng.uniform(0, 2 * np.pi, (2, 3)),
+            t_takeoff=t_takeoff,
+            duration=dur,
+        )
+
+    def _gap_mask(self) -> np.ndarray | None:
+        if self.settings.gaps <= 0 or self.n_out < 200:
+            return None
+        keep = np.ones(self.n_out, bool)
+        for _ in range(self.settings.gaps):
+            start = int(self.rng.integers(100, self.n_out - 60))
+            keep[start : start + int(self.rng.integers(1, 51))] = False
+        return keep
+
+    # ---------------------------------------------------------------- annotations and truth
+    def pose_annotations(self) -> list[Pose]:
+        """Still spans as device-counter ranges (0.2 s trimmed at each end)."""
+        out = []
+        for i, p in enumerate(self.trajectory.poses):
+            a = int(math.ceil((p.start + 0.2) * self.true_rate))
+            b = int(math.floor((p.stop - 0.2) * self.true_rate))
+            b = min(b, self.n_out - 1)
+            if b > a:
+                out.append(Pose(i, a, b, p.label, [float(v) for v in p.up]))
+        return out
+
+    def truth_params(self) -> dict:
+        s = self.settings
+        d = {
+            "scenario": s.scenario,
+            "seed": s.seed,
+            "gravity": self.gravity,
+            "latitude_deg": s.latitude_deg,
+            "height_m": s.height_m,
+            "earth_rate_enu": self.earth_rate.tolist(),
+            "sample_clock_error": self.clock_error,
+            "true_rate_hz": self.true_rate,
+            "temp_ref_c": s.temp_ref_c,
+            "noise": asdict(s.noise),
+            "dlpf_cfg": s.dlpf_cfg,
+            "frames": "omega on /imucal/truth is relative to the world (ENU) frame; the gyro "
+                      "also senses the Earth's rotation earth_rate_enu",
+        }
+        d.update(self.errors.to_dict())
+        return d
+
+    # ---------------------------------------------------------------- generation
+    def temperature(self, t: np.ndarray) -> np.ndarray:
+        s = self.settings
+        return s.temp_c + s.warmup_c * (1.0 - np.exp(-t / s.warmup_tau_s))
+
+    def blocks(self) -> Iterator[SimBlock]:
+        """Generate the session block by block (each a few seconds of output)."""
+        s, e, rng = self.settings, self.errors, self.rng
+        n_int = self.n_out * self.step
+        dt_int = 1.0 / self.internal_rate
+        sig_a = white_sigma(s.noise.accel_noise_density, INTERNAL_RATE_HZ)
+        sig_g = white_sigma(s.noise.gyro_noise_density, INTERNAL_RATE_HZ)
+        scale_a = self.config.accel_scale
+        scale_g = self.config.gyro_scale
+        t0_epoch_ns = int(datetime.fromisoformat(s.start_time).timestamp() * 1e9)
+        zi_a = zi_g = None
+        rw_a = np.zeros(3)
+        rw_g = np.zeros(3)
+        for k0 in range(0, n_int, BLOCK):
+            k = np.arange(k0, min(k0 + BLOCK, n_int))
+            t = k * dt_int
+            m = self.trajectory.evaluate(t)
+            temp = self.temperature(t)
+            dtemp = (temp - s.temp_ref_c)[:, None]
+            up = np.array([0.0, 0.0, self.gravity])
+            f = quat.rotate_inverse(m.q, m.accel + up)
+            w = m.omega + quat.rotate_inverse(m.q, self.earth_rate)
+            if m.vib_accel is not None:
+                f = f + m.vib_accel
+                w = w + m.vib_gyro
+            steps_a = random_walk_steps(rng, s.noise.accel_random_walk, len(k), dt_int)
+            steps_g = random_walk_steps(rng, s.noise.gyro_random_walk, len(k), dt_int)
+            ba = rw_a + np.cumsum(steps_a, axis=0)
+            bg = rw_g + np.cumsum(steps_g, axis=0)
+            rw_a, rw_g = ba[-1], bg[-1]
+            acc = f @ e.accel_T.T + e.accel_bias + e.accel_tempco * dtemp + ba
+            gyr = w @ e.gyro_T.T + e.gyro_bias + e.gyro_tempco * dtemp + bg
+            acc += rng.standard_normal(acc.shape) * sig_a
+            gyr += rng.standard_normal(gyr.shape) * sig_g
+            if zi_a is None:
+                zi_a = signal.sosfilt_zi(self.sos_a)[:, :, None] * acc[0]
+                zi_g = signal.sosfilt_zi(self.sos_g)[:, :, None] * gyr[0]
+            acc, zi_a = signal.sosfilt(self.sos_a, acc, axis=0, zi=zi_a)
+            gyr, zi_g = signal.sosfilt(self.sos_g, gyr, axis=0, zi=zi_g)
+            pick = np.flatnonzero(k % self.step == 0)
+            j = k[pick] // self.step  # output sample index = device counter
+            if self.keep is not None:
+                sel = self.keep[j]
+                pick, j = pick[sel], j[sel]
+            n = len(j)
+            raw = np.empty((n, 7), np.int16)
+            raw[:, 0:3] = _quantise(acc[pick], scale_a)
+            raw[:, 4:7] = _quantise(gyr[pick], scale_g)
+            traw = (temp[pick] - mpu6050.TEMP_OFFSET_C) * mpu6050.TEMP_SENSITIVITY
+            raw[:, 3] = _quantise(traw + rng.normal(0, 1.0, n), 1.0)
+            ts = t[pick]
+            latency = np.abs(rng.normal(0, s.jitter_us, n)) if s.jitter_us > 0 else 0.0
+            dev_us = ts * 1e6 * (1 + self.host_clock_error) + latency
+            dev_us = np.floor(dev_us / 4.0) * 4.0  # Arduino micros() resolution
+            log_ns = t0_epoch_ns + np.round((ts + 2e-3) * 1e9).astype(np.int64)
+            yield SimBlock(
+                raw=raw,
+                counter=j.astype(np.uint32),
+                device_time_us=dev_us.astype(np.uint64),
+                log_time_ns=log_ns.astype(np.uint64),
+                q=m.q[pick],
+                omega=m.omega[pick],
+                t=ts,
+            )
+
+    def write(self, path: str | Path, compression: str | None = None, progress=None) -> int:
+        """Simulate into a session file; returns the number of samples written.
+        ``progress(n)`` is called with the samples done so far."""
+        from imucal.io.session_writer import DEFAULT_COMPRESSION, SessionWriter
+
+        n = 0
+        t0_epoch_ns = int(datetime.fromisoformat(self.settings.start_time).timestamp() * 1e9)
+        with SessionWriter(path, self.config, truth_params=self.truth_params(), with_truth=True,
+                           compression=DEFAULT_COMPRESSION if compression is None else compression) as w:
+            for p in self.pose_annotations():
+                w.write_pose(p, t0_epoch_ns + int(p.start_counter / self.true_rate * 1e9))
+            for b in self.blocks():
+                w.write_samples(b.raw, b.counter, b.device_time_us, b.log_time_ns)
+                w.write_truth(b.counter, b.q, b.omega, b.log_time_ns)
+                n += len(b.raw)
+                if progress is not None:
+                    progress(n)
+        return n
+
+
+def _quantise(x: np.ndarray, scale: float) -> np.ndarray:
+    """Values → int16 counts, rounding, saturating at the int16 limits as the chip does."""
+    return np.clip(np.rint(x / scale), -32768, 32767).astype(np.int16)
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q = quat.normalize(rng.standard_normal(4))
+    return quat.to_matrix(q)
+
+
+def simulate(settings: SimSettings) -> Simulation:
+    """Library entry point: a configured :class:`Simulation`."""
+    return Simulation(settings)
