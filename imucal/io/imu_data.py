@@ -63,7 +63,7 @@ class ImuData:
     def segments(self) -> list[slice]:
         """Contiguous runs of samples (no dropped samples inside), in order."""
         cuts = [0, *self.gaps[:, 0].tolist(), self.n] if len(self.gaps) else [0, self.n]
-        return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+        return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
 
 
 def gaps_from_counter(counter: np.ndarray) -> np.ndarray:
