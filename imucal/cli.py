@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import sys
 
-import click
 import typer
 
 from imucal import __version__
@@ -51,18 +50,13 @@ def main() -> None:
     """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
     debug = bool(os.environ.get("IMUCAL_DEBUG"))
     try:
-        app(standalone_mode=False)
+        app()  # standalone: Typer reports usage errors itself (exit code 2)
     except ImucalError as exc:
         if debug:
             raise
         print(f"imucal: error: {exc}", file=sys.stderr)
         sys.exit(2)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
-    except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
-    except (click.exceptions.Abort, KeyboardInterrupt):
+    except KeyboardInterrupt:
         print("imucal: interrupted", file=sys.stderr)
         sys.exit(130)
     except BrokenPipeError:

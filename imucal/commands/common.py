@@ -5,17 +5,19 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
 from rich.console import Console
 
-from imucal.io.csv_io import CsvUnits
-from imucal.io.imu_data import ImuData
-from imucal.io.load import load_imu
+if TYPE_CHECKING:
+    from imucal.io.imu_data import ImuData
 
-console = Console(highlight=False)
+if TYPE_CHECKING:
+    from imucal.io.imu_data import ImuData
+
+console = Console(highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, highlight=False)
 
 InputPath = Annotated[
@@ -50,6 +52,9 @@ JsonFlag = Annotated[
 def load_input(path: Path, accel_unit: str = "mps2", gyro_unit: str = "rads",
                accel_range: int = 2, gyro_range: int = 250) -> ImuData:
     """Load a session or contract CSV with the shared unit options."""
+    from imucal.io.csv_io import CsvUnits
+    from imucal.io.load import load_imu
+
     return load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range))
 
 

@@ -8,9 +8,16 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from imucal.commands.common import InputPath, console, load_input
+from imucal.commands.common import (
+    AccelRange,
+    AccelUnit,
+    GyroRange,
+    GyroUnit,
+    InputPath,
+    console,
+    load_input,
+)
 from imucal.errors import ImucalError
-from imucal.io.csv_io import write_imu_csv, write_reference_csv
 
 
 def export_cmd(
@@ -21,13 +28,19 @@ def export_cmd(
     reference: Annotated[Path | None, typer.Option(
         "--reference", help="Also write the ground truth (t, qw, qx, qy, qz) to this CSV; the "
         "session must hold truth (simulated sessions do).", show_default=False)] = None,
+    accel_unit: AccelUnit = "mps2",
+    gyro_unit: GyroUnit = "rads",
+    accel_range: AccelRange = 2,
+    gyro_range: GyroRange = 250,
 ) -> None:
     """Write a session's samples as a contract CSV in SI units.
 
     Values are at the nominal sensitivities of the configured ranges (no calibration).
     Time t is in seconds from the first sample, from the device's sample counter (jitter
     removed); dropped samples leave gaps in t."""
-    data = load_input(session)
+    from imucal.io.csv_io import write_imu_csv, write_reference_csv
+
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
     if reference is not None and data.truth_q is None:
         raise ImucalError(f"{session.name} has no ground truth; drop --reference")
     for p in (output, reference):

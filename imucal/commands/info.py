@@ -15,8 +15,6 @@ from imucal.commands.common import (
     print_json,
     warn,
 )
-from imucal.io.csv_io import CsvUnits
-from imucal.io.session_info import describe
 
 
 def info_cmd(
@@ -31,6 +29,9 @@ def info_cmd(
 
     Shows the sample count, duration and measured rate, the dropped samples and where the gaps
     are, the sensor configuration, channels, ground truth, and whether the file was cut short."""
+    from imucal.io.csv_io import CsvUnits
+    from imucal.io.session_info import describe
+
     info = describe(session, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range))
     if info.get("truncated"):
         warn(f"{session.name} is truncated: {info['truncation']}; recovered "

@@ -10,8 +10,6 @@ import typer
 
 from imucal.commands.common import console
 from imucal.errors import ImucalError
-from imucal.io.session_reader import read_session
-from imucal.io.session_writer import write_session
 
 
 def repair_cmd(
@@ -23,6 +21,9 @@ def repair_cmd(
     """Recover a session cut short by a crash, power loss or an unplugged cable.
 
     Every complete chunk is kept (CRC-checked) and written as a complete, indexed file."""
+    from imucal.io.session_reader import read_session
+    from imucal.io.session_writer import write_session
+
     if output.exists() and output.resolve() == broken.resolve():
         raise ImucalError("the output is the input file; write the repaired copy elsewhere")
     with warnings.catch_warnings():

@@ -10,7 +10,6 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from imucal.commands.common import console
 from imucal.errors import ImucalError
-from imucal.io.simulator import SCENARIOS, SimSettings, simulate
 
 
 def simulate_cmd(
@@ -49,6 +48,8 @@ def simulate_cmd(
     DLPF, bias random walk, temperature drift, the Earth's rotation and local gravity. Truth
     (attitude, rates, the true errors and noise parameters) is stored in the session for tests
     and evaluation."""
+    from imucal.io.simulator import SCENARIOS, SimSettings, simulate
+
     if scenario not in SCENARIOS:
         raise ImucalError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
     if compression not in ("lz4", "zstd", "none"):

@@ -130,7 +130,8 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     fa, fg = units.accel_factor(), units.gyro_factor()
     accel = np.stack([_numeric(df, cols, c, path) for c in ("ax", "ay", "az")], axis=-1) * fa
     gyro = np.stack([_numeric(df, cols, c, path) for c in ("gx", "gy", "gz")], axis=-1) * fg
-    temp = _numeric(df, cols, "temp", path) if "temp" in cols else None
+    has_temp = "temp" in cols and df[cols["temp"]].notna().any()  # an empty column: no temp
+    temp = _numeric(df, cols, "temp", path) if has_temp else None
     gaps, rate = gaps_from_time(t)
     return ImuData(t=t - t[0], accel=accel, gyro=gyro, temp=temp, rate_hz=rate, source="csv",
                    name=path.name, gaps=gaps)
@@ -151,13 +152,14 @@ def read_reference_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_imu_csv(path: str | Path, data: ImuData) -> None:
-    """Write t, ax, ay, az, gx, gy, gz, temp in SI units (temp empty when unknown)."""
+    """Write t, ax, ay, az, gx, gy, gz, temp in SI units (no temp column when unknown)."""
     cols = {"t": data.t}
     for i, c in enumerate(("ax", "ay", "az")):
         cols[c] = data.accel[:, i]
     for i, c in enumerate(("gx", "gy", "gz")):
         cols[c] = data.gyro[:, i]
-    cols["temp"] = data.temp if data.temp is not None else np.full(data.n, np.nan)
+    if data.temp is not None:
+        cols["temp"] = data.temp
     _write(path, cols)
 
 

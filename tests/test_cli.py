@@ -1,0 +1,115 @@
+"""The command line as a user meets it: help, outputs, JSON contracts, one-line errors."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import assert_one_line_error, run_cli
+
+from imucal import __version__
+from imucal.io.load import load_imu
+
+CONTRACT_INFO_KEYS = {"samples", "duration_s", "rate_hz", "dropped", "source"}
+
+
+def test_version_and_help():
+    assert run_cli("--version").stdout.strip() == f"imucal {__version__}"
+    top = run_cli("--help").stdout
+    for cmd in ("simulate", "info", "export", "repair"):
+        assert cmd in top
+        sub = run_cli(cmd, "--help").stdout
+        assert "Usage" in sub and len(sub) > 300
+
+
+def test_simulate_info_export(tmp_path):
+    out = tmp_path / "six.mcap"
+    proc = run_cli("simulate", "six-position", "-o", out, "--seed", "2", "--samples-per-pose", "200")
+    assert "6 pose annotation(s)" in proc.stdout
+    info = json.loads(run_cli("info", out, "--json").stdout)
+    assert CONTRACT_INFO_KEYS <= info.keys()
+    assert info["source"] == "sim" and info["has_truth"] and info["poses"] == 6
+    assert info["dropped"] == 0 and not info["truncated"]
+    assert abs(info["rate_hz"] - 100) < 1.5 and info["config"]["dlpf_cfg"] == 3
+    assert info["samples"] > 6 * 200
+    human = run_cli("info", out).stdout
+    assert "six.mcap" in human and "ground truth" in human
+    csv, ref = tmp_path / "six.csv", tmp_path / "ref.csv"
+    run_cli("export", out, "-o", csv, "--reference", ref)
+    assert csv.read_text().splitlines()[0] == "t,ax,ay,az,gx,gy,gz,temp"
+    assert ref.read_text().splitlines()[0] == "t,qw,qx,qy,qz"
+    d = load_imu(csv)
+    assert d.n == info["samples"]
+    assert np.linalg.norm(d.accel[:50].mean(axis=0)) == pytest.approx(9.81, rel=0.1)
+    info_csv = json.loads(run_cli("info", csv, "--json").stdout)
+    assert info_csv["samples"] == info["samples"] and info_csv["source"] == "csv"
+
+
+def test_info_reports_gaps(gappy_session):
+    info = json.loads(run_cli("info", gappy_session, "--json").stdout)
+    assert info["dropped"] > 0 and info["gap_count"] == len(info["gaps"]) >= 1
+
+
+def test_truncated_file_info_and_repair(tmp_path, flight_session):
+    cut = tmp_path / "cut.mcap"
+    data = flight_session.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    proc = run_cli("info", cut, "--json")
+    info = json.loads(proc.stdout)  # stdout stays pure JSON; the warning goes to stderr
+    assert info["truncated"] and 0 < info["recovered_bytes"] < info["file_bytes"]
+    assert "truncated" in proc.stderr
+    fixed = tmp_path / "fixed.mcap"
+    proc = run_cli("repair", cut, "-o", fixed)
+    assert "Recovered" in proc.stdout
+    info2 = json.loads(run_cli("info", fixed, "--json").stdout)
+    assert not info2["truncated"] and info2["samples"] == info["samples"]
+    assert_one_line_error(run_cli("repair", cut, "-o", cut, check=False), "input")
+
+
+@pytest.mark.parametrize(
+    "content, name, needle",
+    [
+        (b"", "empty.mcap", "empty"),
+        (b"hello", "junk.mcap", "not an MCAP"),
+        (b"t,ax,ay\n0,1,2\n", "few.csv", "lacks column"),
+        (b"t,ax,ay,az,gx,gy,gz\n0,0,0,1,0,0,0\n0,0,0,1,0,0,0\n", "dup.csv", "nowhere at line 3"),
+        (b"t,ax,ay,az,gx,gy,gz\n0,0,0,1,0,0,0\n1,0,0,NaN,0,0,0\n", "nan.csv", "NaN"),
+    ],
+)
+def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path, content, name, needle):
+    p = tmp_path / name
+    p.write_bytes(content)
+    for cmd in (["info", p], ["info", p, "--json"], ["export", p, "-o", tmp_path / "o.csv"]):
+        proc = run_cli(*cmd, check=False)
+        assert_one_line_error(proc, needle)
+        assert proc.stdout == ""
+
+
+def test_usage_errors(tmp_path):
+    assert_one_line_error(run_cli("info", tmp_path / "missing.mcap", check=False), "no such file")
+    assert_one_line_error(run_cli("simulate", "orbit", "-o", tmp_path / "x.mcap", check=False),
+                          "unknown scenario")
+    assert_one_line_error(run_cli("simulate", "static", "-o", tmp_path / "x.mcap", "--rate", "5000",
+                                  check=False), "rate")
+    proc = run_cli("export", tmp_path / "missing.mcap", check=False)  # no -o: Click's usage error
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_export_reference_needs_truth(tmp_path):
+    p = tmp_path / "a.csv"
+    p.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,1,0,0,0\n0.01,0,0,1,0,0,0\n")
+    assert_one_line_error(run_cli("export", p, "-o", tmp_path / "b.csv", "--reference",
+                                  tmp_path / "r.csv", check=False), "no ground truth")
+
+
+def test_csv_unit_options_through_cli(tmp_path):
+    p = tmp_path / "counts.csv"
+    p.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,4096,131,0,0\n0.01,0,0,4096,131,0,0\n")
+    out = tmp_path / "si.csv"
+    run_cli("export", p, "-o", out)  # default units: values taken as SI
+    assert load_imu(out).accel[0, 2] == 4096
+    run_cli("export", p, "-o", out, "--accel-unit", "counts", "--accel-range", "8",
+            "--gyro-unit", "counts", "--gyro-range", "250")
+    d = load_imu(out)
+    assert d.accel[0, 2] == pytest.approx(9.80665, rel=1e-8)  # 9 digits in the CSV
+    assert np.degrees(d.gyro[0, 0]) == pytest.approx(1.0, rel=1e-8)
+    assert "temp" not in out.read_text().splitlines()[0]

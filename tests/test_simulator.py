@@ -1,0 +1,196 @@
+"""The simulator against the physics it claims: noise densities, gravity, Earth rate, attitude
+kinematics, sensitivities, saturation, temperature, clock and gaps."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from imucal import mpu6050
+from imucal.algo import quaternion as quat
+from imucal.algo.sensor_model import DEFAULT_NOISE, NoiseSettings
+from imucal.io.imu_data import from_session
+from imucal.io.load import load_imu
+from imucal.io.session_reader import read_session
+from imucal.io.simulator import SimSettings, _quantise, simulate
+
+
+def adev_at(x: np.ndarray, rate: float, tau: float) -> np.ndarray:
+    """Plain non-overlapping Allan deviation at one τ (obvious definition), per column."""
+    m = int(round(tau * rate))
+    k = len(x) // m
+    means = x[: k * m].reshape(k, m, -1).mean(axis=1)
+    return np.sqrt(0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0))
+
+
+def arrays(settings: SimSettings):
+    sim = simulate(settings)
+    blocks = list(sim.blocks())
+    cat = {k: np.concatenate([getattr(b, k) for b in blocks]) for k in
+           ("raw", "counter", "device_time_us", "q", "omega", "t")}
+    return sim, cat
+
+
+@pytest.fixture(scope="module")
+def static_run():
+    s = SimSettings(scenario="static", seed=11, duration_s=1200.0, rate_hz=100.0,
+                    noise=replace(DEFAULT_NOISE, accel_random_walk=0.0, gyro_random_walk=0.0))
+    return arrays(s)
+
+
+def test_white_noise_density_matches_datasheet(static_run):
+    sim, a = static_run
+    acc = a["raw"][:, 0:3] * sim.config.accel_scale
+    gyr = a["raw"][:, 4:7] * sim.config.gyro_scale
+    rate = sim.true_rate
+    ad_a = adev_at(acc, rate, 1.0)
+    ad_g = adev_at(gyr, rate, 1.0)
+    # ADEV(τ) = N/√τ for white noise: at τ = 1 s it reads the density directly.
+    assert np.allclose(ad_a, DEFAULT_NOISE.accel_noise_density, rtol=0.08), ad_a
+    assert np.allclose(ad_g, DEFAULT_NOISE.gyro_noise_density, rtol=0.08), ad_g
+    assert np.allclose(adev_at(gyr, rate, 10.0), DEFAULT_NOISE.gyro_noise_density / math.sqrt(10),
+                       rtol=0.25)
+
+
+def test_static_norm_is_local_gravity_once_true_errors_removed(static_run):
+    sim, a = static_run
+    e = sim.errors
+    acc = a["raw"][:, 0:3] * sim.config.accel_scale
+    corrected = (np.linalg.inv(e.accel_T) @ (acc - e.accel_bias).T).T
+    norm = np.linalg.norm(corrected.mean(axis=0))
+    assert abs(norm - sim.gravity) < 5e-4
+    # and the raw norm is visibly off: the errors are there to calibrate
+    assert abs(np.linalg.norm(acc.mean(axis=0)) - sim.gravity) > 0.01
+    assert math.isclose(sim.gravity, 9.8110, abs_tol=2e-3)  # normal gravity at 50.45°N, 180 m
+
+
+def test_gyro_senses_earth_rotation():
+    s = SimSettings(scenario="static", seed=2, duration_s=300.0, errors=False,
+                    noise=NoiseSettings(accel_random_walk=0.0, gyro_random_walk=0.0,
+                                        gyro_noise_density=math.radians(0.005)))
+    sim, a = arrays(s)
+    gyr = a["raw"][:, 4:7] * sim.config.gyro_scale
+    expect = quat.rotate_inverse(a["q"][0], sim.earth_rate)
+    # mean of 30 000 samples: white noise leaves ~5e-6 rad/s; quantisation dithered by noise
+    assert np.allclose(gyr.mean(axis=0), expect, atol=2.5e-5)
+    assert np.linalg.norm(expect) == pytest.approx(7.292115e-5, rel=1e-9)
+
+
+def test_true_rates_integrate_to_true_attitude():
+    sim, a = arrays(SimSettings(scenario="flight", seed=4, duration_s=60.0, rate_hz=200.0))
+    q, w, t = a["q"], a["omega"], a["t"]
+    # midpoint rate over each step; exact kinematics up to O(dt²)
+    mid = 0.5 * (w[1:] + w[:-1])
+    q_int = quat.integrate(q[0], np.vstack([mid, mid[-1:]]), np.diff(t))
+    err = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(q_int * q, axis=1)), 0, 1)))
+    assert err.max() < 0.05, err.max()
+    roll, pitch, _ = quat.to_euler(q)
+    assert 35 < np.degrees(np.abs(roll)).max() <= 60.0 + 1e-9
+    assert 35 < np.degrees(np.abs(pitch)).max() <= 60.0 + 1e-9
+
+
+def test_pose_sequence_rates_are_consistent():
+    sim, a = arrays(SimSettings(scenario="multi-position", seed=8, poses=6, samples_per_pose=200))
+    q, w, t = a["q"], a["omega"], a["t"]
+    mid = 0.5 * (w[1:] + w[:-1])
+    q_int = quat.integrate(q[0], np.vstack([mid, mid[-1:]]), np.diff(t))
+    err = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(q_int * q, axis=1)), 0, 1)))
+    assert err.max() < 0.05
+    # every annotated pose is still: true rate zero, and sees a distinct up direction
+    ups = []
+    for p in sim.pose_annotations():
+        sel = (a["counter"] >= p.start_counter) & (a["counter"] <= p.stop_counter)
+        assert np.abs(w[sel]).max() == 0.0
+        ups.append(p.expected_up)
+    ups = np.array(ups)
+    assert np.all(np.abs(ups @ ups.T - np.eye(len(ups))) < 0.999)
+
+
+def test_sensitivity_quantisation_and_saturation():
+    sim, a = arrays(SimSettings(scenario="static", seed=1, duration_s=20.0, errors=False,
+                                accel_range_g=4))
+    az = a["raw"][:, 2]
+    up = quat.rotate_inverse(a["q"][0], [0, 0, sim.gravity])
+    assert abs(az.mean() - up[2] / mpu6050.G0 * 8192) < 1.0  # 8192 LSB/g at ±4 g
+    assert a["raw"].dtype == np.int16
+    x = np.array([-1e9, -32768.6, -1.5, 0.4, 32767.4, 1e9])
+    assert _quantise(x, 1.0).tolist() == [-32768, -32768, -2, 0, 32767, 32767]
+    # the simulator's pipeline clips too: a 1 g tilt seen at a ±2 g range with a +150 mg bias
+    # stays below the limit, while an absurd gravity saturates every z sample
+    sim, a = arrays(SimSettings(scenario="static", seed=1, duration_s=2.0, errors=False,
+                                gravity=30.0))
+    assert (a["raw"][:, 2] == 32767).all()
+    d = from_session(_session_from(sim, a))
+    assert d.saturated[:, 2].all() and not d.saturated[:, 3:].any()
+
+
+def _session_from(sim, a):
+    from imucal.io.session import Session
+
+    return Session(config=sim.config, raw=a["raw"], counter=a["counter"],
+                   device_time_us=a["device_time_us"], log_time_ns=a["device_time_us"] * 1000)
+
+
+def test_temperature_channel():
+    sim, a = arrays(SimSettings(scenario="six-position", seed=1, samples_per_pose=100,
+                                temp_c=30.0, warmup_c=2.0, warmup_tau_s=10.0))
+    temp = mpu6050.temperature_c(a["raw"][:, 3].astype(float))
+    truth = sim.temperature(a["t"])
+    assert np.abs(temp - truth).max() < 0.02
+    assert temp[-100:].mean() == pytest.approx(32.0, abs=0.02)
+
+
+def test_reproducible_with_seed():
+    _, a = arrays(SimSettings(scenario="flight", seed=5, duration_s=5.0))
+    _, b = arrays(SimSettings(scenario="flight", seed=5, duration_s=5.0))
+    _, c = arrays(SimSettings(scenario="flight", seed=6, duration_s=5.0))
+    assert np.array_equal(a["raw"], b["raw"]) and np.array_equal(a["q"], b["q"])
+    assert not np.array_equal(a["raw"][:100], c["raw"][:100])
+
+
+def test_errors_within_datasheet_tolerances():
+    for seed in range(20):
+        e = simulate(SimSettings(scenario="static", seed=seed, duration_s=1.0)).errors
+        assert np.all(np.abs(e.accel_bias[:2]) <= 0.050 * mpu6050.G0)
+        assert abs(e.accel_bias[2]) <= 0.080 * mpu6050.G0
+        assert np.all(np.abs(np.diag(e.accel_T) - 1) <= 0.03)
+        off = e.accel_T - np.diag(np.diag(e.accel_T))
+        assert np.all(np.abs(off) <= 0.02)
+        assert np.all(np.abs(e.gyro_bias) <= math.radians(20))
+        assert np.all(np.abs(np.diag(e.gyro_T) - 1) <= 0.03)
+
+
+def test_dlpf_shapes_the_noise():
+    """The same white density through a narrower DLPF gives a smaller per-sample σ, in the
+    ratio of the square roots of the bandwidths (2nd-order Butterworth noise bandwidth)."""
+    sig = {}
+    for dlpf in (1, 5):
+        _, a = arrays(SimSettings(scenario="static", seed=3, duration_s=200.0, rate_hz=500.0,
+                                  dlpf_cfg=dlpf, errors=False, gyro_range_dps=250,
+                                  noise=NoiseSettings(gyro_noise_density=math.radians(0.05),
+                                                      gyro_random_walk=0.0)))
+        sig[dlpf] = np.std(a["raw"][:, 4:7].astype(float), axis=0).mean()
+    ratio = sig[1] / sig[5]
+    assert ratio == pytest.approx(math.sqrt(188.0 / 10.0), rel=0.15), ratio
+
+
+def test_clock_jitter_removed_by_counter_fit(gappy_session):
+    s = read_session(gappy_session)
+    d = from_session(s)
+    true_rate = s.truth_params["true_rate_hz"]
+    c = s.unwrapped_counter()
+    t_true = (c - c[0]) / true_rate
+    raw_t = (s.device_time_us.astype(float) - float(s.device_time_us[0])) * 1e-6
+    host_err = abs(raw_t[-1] / t_true[-1] - 1)  # device clock runs at its own rate
+    assert np.abs(d.t - t_true * (1 + host_err * np.sign(raw_t[-1] - t_true[-1]))).max() < 2e-5
+    assert d.rate_hz == pytest.approx(true_rate, rel=2e-3)
+
+
+def test_gaps_counted_exactly(gappy_session):
+    sim = simulate(SimSettings(scenario="static", seed=5, duration_s=60.0, gaps=4))
+    lost = int((~sim.keep).sum())
+    d = load_imu(gappy_session)
+    assert lost > 0 and d.dropped == lost
+    assert d.n == sim.n_out - lost
+    assert sum(s.stop - s.start for s in d.segments()) == d.n

@@ -1,0 +1,202 @@
+"""The MCAP session store: exact round trips, agreement with the mcap library, truncation, bad input."""
+
+import struct
+import warnings
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from imucal.errors import ImucalError, ImucalWarning
+from imucal.io import session_schema as ss
+from imucal.io.session import Pose, SensorConfig, unwrap_counter
+from imucal.io.session_reader import read_session, read_session_reference
+from imucal.io.session_writer import SessionWriter, write_session
+
+
+def random_samples(n: int, seed: int = 0, counter0: int = 0):
+    rng = np.random.default_rng(seed)
+    raw = rng.integers(-32768, 32768, (n, 7), dtype=np.int64).astype(np.int16)
+    raw[0] = [-32768, 32767, 0, -1, 1, 32767, -32768]  # extremes survive bit-exactly
+    counter = ((counter0 + np.arange(n, dtype=np.int64)) % (1 << 32)).astype(np.uint32)
+    dev = np.cumsum(rng.integers(900, 1100, n)).astype(np.uint64)
+    log = (1_700_000_000_000_000_000 + np.arange(n, dtype=np.uint64) * 1_000_000).astype(np.uint64)
+    return raw, counter, dev, log
+
+
+@pytest.mark.parametrize("compression", ["lz4", "zstd", ""])
+def test_round_trip_is_bit_exact(tmp_path, compression):
+    n = 50_001
+    raw, counter, dev, log = random_samples(n, counter0=(1 << 32) - 1000)  # counter wraps
+    cfg = SensorConfig(accel_range_g=4, gyro_range_dps=1000, dlpf_cfg=2, smplrt_div=4,
+                       rate_hz=200.0, i2c_address=0x69, source="serial", firmware_version="1.2",
+                       host="bench", start_time="2026-12-12T08:00:00+00:00")
+    q = np.random.default_rng(1).normal(size=(n, 4))
+    omega = np.random.default_rng(2).normal(size=(n, 3))
+    path = tmp_path / "s.mcap"
+    with SessionWriter(path, cfg, truth_params={"gravity": 9.81, "m": [[1, 2], [3, 4]]},
+                       with_truth=True, compression=compression, chunk_samples=4096) as w:
+        for a in range(0, n, 7777):  # uneven pieces, as a live capture delivers them
+            s = slice(a, a + 7777)
+            w.write_samples(raw[s], counter[s], dev[s], log[s])
+            w.write_truth(counter[s], q[s], omega[s], log[s])
+        w.write_pose(Pose(0, 5, 900, "z up", [0.0, 0.0, 1.0]), int(log[5]))
+        w.write_pose(Pose(1, 1000, 2000, "x up"), int(log[1000]))
+    s = read_session(path)
+    assert not s.truncated
+    assert s.raw.dtype == np.int16 and np.array_equal(s.raw, raw)
+    assert np.array_equal(s.counter, counter)
+    assert np.array_equal(s.device_time_us, dev)
+    assert np.array_equal(s.log_time_ns, log)
+    assert np.array_equal(s.truth.q, q) and np.array_equal(s.truth.omega, omega)
+    assert s.config == cfg
+    assert s.truth_params == {"gravity": 9.81, "m": [[1, 2], [3, 4]]}
+    assert [p.label for p in s.poses] == ["z up", "x up"] and s.poses[0].expected_up == [0, 0, 1]
+    assert s.dropped == 0
+    assert unwrap_counter(s.counter)[-1] - unwrap_counter(s.counter)[0] == n - 1
+
+
+def test_fast_reader_equals_mcap_library_reader(multi_session):
+    fast = read_session(multi_session)
+    slow = read_session_reference(multi_session)
+    assert np.array_equal(fast.raw, slow["raw"])
+    assert np.array_equal(fast.counter, slow["counter"])
+    assert np.array_equal(fast.device_time_us, slow["device_time_us"])
+    assert np.array_equal(fast.log_time_ns, slow["log_time"])
+
+
+def test_reads_files_written_by_the_mcap_library(tmp_path):
+    """Chunks mixing channels, schemas inside chunks, message indexes, zstd: the general layout
+    other tools (mcap CLI, Foxglove) write. The fast path must split runs correctly."""
+    n = 3000
+    raw, counter, dev, log = random_samples(n, seed=4)
+    path = tmp_path / "lib.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD, chunk_size=20_000)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema(ss.SAMPLE_SCHEMA, "ros2msg", ss.SAMPLE_MSGDEF.encode())
+        cid = w.register_channel(ss.SAMPLE_TOPIC, "cdr", sid)
+        other = w.register_channel("/other", "json", 0)
+        w.add_metadata(ss.CONFIG_METADATA, {"accel_range_g": "8", "source": "serial"})
+        for i in range(n):
+            payload = struct.pack("<IQI7h", ss.CDR_LE_HEADER, int(dev[i]), int(counter[i]),
+                                  *raw[i].tolist())
+            w.add_message(cid, log_time=int(log[i]), data=payload, publish_time=int(log[i]))
+            if i % 97 == 0:  # interleave another channel's variable-size messages
+                w.add_message(other, log_time=int(log[i]), data=b'{"x": %d}' % i,
+                              publish_time=int(log[i]))
+        w.finish()
+    s = read_session(path)
+    assert s.samples == n and np.array_equal(s.raw, raw) and np.array_equal(s.counter, counter)
+    assert s.config.accel_range_g == 8 and s.config.source == "serial"
+    assert s.compression == "zstd"
+
+
+def test_messages_decode_with_ros2_tools(flight_session):
+    """Foxglove / ROS 2 readers decode every field from the ros2msg schema and CDR payload."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    s = read_session(flight_session)
+    seen = {}
+    with open(flight_session, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _sch, ch, _msg, dec in reader.iter_decoded_messages(
+                topics=[ss.SAMPLE_TOPIC, ss.TRUTH_TOPIC]):
+            if ch.topic not in seen:
+                seen[ch.topic] = dec
+            if len(seen) == 2:
+                break
+    m = seen[ss.SAMPLE_TOPIC]
+    assert [m.accel_x, m.accel_y, m.accel_z, m.temperature, m.gyro_x, m.gyro_y, m.gyro_z] == \
+        s.raw[0].tolist()
+    assert m.counter == s.counter[0] and m.device_time_us == s.device_time_us[0]
+    t = seen[ss.TRUTH_TOPIC]
+    assert [t.qw, t.qx, t.qy, t.qz] == s.truth.q[0].tolist() and t.counter == s.truth.counter[0]
+
+
+def _write_unclosed(path, n=40_000, chunk=4096):
+    raw, counter, dev, log = random_samples(n, seed=9)
+    w = SessionWriter(path, SensorConfig(source="serial"), chunk_samples=chunk)
+    w.write_samples(raw, counter, dev, log)
+    w.flush()
+    w.abort()  # the process died: no summary, no footer
+    return raw
+
+
+def test_unclosed_file_loads_everything_flushed(tmp_path):
+    path = tmp_path / "crash.mcap"
+    raw = _write_unclosed(path)
+    with pytest.warns(ImucalWarning, match="no summary"):
+        s = read_session(path)
+    assert s.truncated and np.array_equal(s.raw, raw)
+    assert s.config.source == "serial"
+
+
+@pytest.mark.parametrize("cut", [0.93, 0.5, 0.11])
+def test_file_cut_mid_chunk_loads_up_to_last_complete_chunk(tmp_path, cut):
+    path = tmp_path / "cut.mcap"
+    raw = _write_unclosed(path)
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * cut)])
+    with pytest.warns(ImucalWarning, match="cut short"):
+        s = read_session(path)
+    assert s.truncated and 0 < s.samples < len(raw)
+    assert s.samples % 4096 == 0  # whole chunks only
+    assert np.array_equal(s.raw, raw[: s.samples])
+    assert s.recovered_bytes <= s.file_bytes
+
+
+def test_repair_writes_a_complete_file(tmp_path):
+    path = tmp_path / "cut.mcap"
+    raw = _write_unclosed(path)
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * 0.7)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        broken = read_session(path)
+    fixed = tmp_path / "fixed.mcap"
+    write_session(fixed, broken)
+    s = read_session(fixed)
+    assert not s.truncated and np.array_equal(s.raw, raw[: broken.samples])
+    with open(fixed, "rb") as f:  # indexed: the mcap library finds the summary
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.channel_message_counts[1] == broken.samples
+
+
+def test_corrupt_chunk_is_caught_by_crc(tmp_path):
+    path = tmp_path / "flip.mcap"
+    with SessionWriter(path, SensorConfig(), compression="", chunk_samples=1000) as w:
+        raw, counter, dev, log = random_samples(5000)
+        w.write_samples(raw, counter, dev, log)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x10
+    path.write_bytes(bytes(data))
+    with pytest.warns(ImucalWarning, match="CRC"):
+        s = read_session(path, verify=True)
+    assert s.truncated and s.samples < 5000 and np.array_equal(s.raw, raw[: s.samples])
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [(b"", "empty"), (b"t,ax\n1,2\n", "not an MCAP"), (b"\x89MCAP0\r\n", "no /imu/raw")],
+)
+def test_bad_files_raise_one_clear_error(tmp_path, content, needle):
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(ImucalError, match=needle), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        read_session(path)
+
+
+def test_wrong_schema_is_refused(tmp_path):
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("sensor_msgs/msg/Imu", "ros2msg", b"float64 x")
+        cid = w.register_channel(ss.SAMPLE_TOPIC, "cdr", sid)
+        w.add_message(cid, log_time=1, data=b"\x00\x01\x00\x00" + bytes(8), publish_time=1)
+        w.finish()
+    with pytest.raises(ImucalError, match="sensor_msgs/msg/Imu"):
+        read_session(path)
