@@ -6,6 +6,7 @@ Small records (header, schema, channel, metadata, summary) are packed and parsed
 
 from __future__ import annotations
 
+import os
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -271,30 +272,55 @@ def parse_statistics(body) -> dict[int, int]:
     return c.id_map()
 
 
-def parse_footer(buf) -> tuple[int, int] | None:
-    """(summary_start, summary_offset_start) if ``buf`` ends with a valid footer and magic."""
-    n = len(buf)
-    if n < len(MAGIC) * 2 + FOOTER_SIZE or bytes(buf[n - 8 :]) != MAGIC:
+class PreadFile:
+    """Random access to a file by ``os.pread``: only what is asked for is read, into memory
+    that is freed when dropped (a memory map would keep the whole file resident)."""
+
+    def __init__(self, path):
+        self._fd = os.open(path, os.O_RDONLY)
+        self.size = os.fstat(self._fd).st_size
+
+    def read(self, pos: int, n: int) -> bytes:
+        data = os.pread(self._fd, n, pos)
+        if len(data) != n:
+            raise Truncated(pos)
+        return data
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def __len__(self) -> int:
+        return self.size
+
+
+def parse_footer(src: PreadFile) -> tuple[int, int] | None:
+    """(summary_start, summary_offset_start) if the file ends with a valid footer and magic."""
+    n = src.size
+    if n < len(MAGIC) * 2 + FOOTER_SIZE:
         return None
-    pos = n - 8 - FOOTER_SIZE
-    op, length = _REC_HEAD.unpack_from(buf, pos)
+    tail = src.read(n - 8 - FOOTER_SIZE, FOOTER_SIZE + 8)
+    if tail[-8:] != MAGIC:
+        return None
+    op, length = _REC_HEAD.unpack_from(tail, 0)
     if op != OP_FOOTER or length != FOOTER_SIZE - 9:
         return None
-    start, offset_start, _crc = struct.unpack_from("<QQI", buf, pos + 9)
+    start, offset_start, _crc = struct.unpack_from("<QQI", tail, 9)
     return start, offset_start
 
 
-def iter_records(buf, pos: int, end: int | None = None) -> Iterator[tuple[int, int, int]]:
-    """Walk records from ``pos``: yields (opcode, body_start, body_length).
+def iter_records(src: PreadFile, pos: int, end: int | None = None) -> Iterator[tuple[int, int, int]]:
+    """Walk a file's records from ``pos``: yields (opcode, body_start, body_length).
 
-    Stops at ``end`` (default: end of buffer). A record that does not fit raises ``Truncated``
+    Stops at ``end`` (default: end of file). A record that does not fit raises ``Truncated``
     carrying the offset where the incomplete record starts.
     """
-    end = len(buf) if end is None else end
+    end = src.size if end is None else end
     while pos < end:
         if pos + 9 > end:
             raise Truncated(pos)
-        op, length = _REC_HEAD.unpack_from(buf, pos)
+        op, length = _REC_HEAD.unpack_from(src.read(pos, 9), 0)
         body = pos + 9
         if body + length > end:
             raise Truncated(pos)

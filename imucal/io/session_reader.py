@@ -13,7 +13,6 @@ complete record; the session is marked ``truncated``.
 from __future__ import annotations
 
 import json
-import mmap
 import struct
 import warnings
 import zlib
@@ -46,20 +45,18 @@ class _Sink:
             self.arrays = None
             self.parts = []
 
-    def add(self, records: np.ndarray) -> None:
-        k = len(records)
-        payload = records["payload"]
+    def add(self, fields: dict[str, np.ndarray]) -> None:
+        """Append compact field arrays (as :func:`extract_fields` makes them)."""
+        k = len(fields["log_time"])
         if self.arrays is not None and self.n + k > len(self.arrays["log_time"]):
             # The summary undercounted: keep what we have as the first part and go on in parts.
             self.parts = [{f: a[: self.n] for f, a in self.arrays.items()}]
             self.arrays = None
         if self.arrays is not None:
             for f, a in self.arrays.items():
-                a[self.n : self.n + k] = records[f] if f == "log_time" else payload[f]
+                a[self.n : self.n + k] = fields[f]
         else:
-            self.parts.append(
-                {f: (records[f] if f == "log_time" else payload[f]).copy() for f in self.spec}
-            )
+            self.parts.append(fields)
         self.n += k
 
     def result(self) -> dict[str, np.ndarray]:
@@ -82,7 +79,7 @@ class _Reader:
         self.capacity: dict[int, int] = {}
         self.compressions: set[str] = set()
         self.truncated = False
-        self.recovered = len(buf)
+        self.recovered = buf.size
         self.problem = ""
         self.verify = verify
 
@@ -92,9 +89,9 @@ class _Reader:
         if foot is None or foot[0] == 0:
             return
         try:
-            for op, body, length in mr.iter_records(self.buf, foot[0], len(self.buf) - 8):
+            for op, body, length in mr.iter_records(self.buf, foot[0], self.buf.size - 8):
                 if op == mr.OP_STATISTICS:
-                    self.capacity = mr.parse_statistics(self.buf[body : body + length])
+                    self.capacity = mr.parse_statistics(self.buf.read(body, length))
                     return
                 if op == mr.OP_FOOTER:
                     return
@@ -136,16 +133,22 @@ class _Reader:
                     f"{length - 22} bytes, expected {dtype['payload'].itemsize}: wrong schema"
                 )
             rec = np.frombuffer(bytes(buf[body - 9 : body + length]), dtype)
-            sink.add(rec)
+            sink.add(extract_fields(rec, sink.spec))
         elif cid in self.channels and self.channels[cid].topic == ss.POSE_TOPIC:
             d = json.loads(bytes(data))
             self.poses.append(Pose(**{k: d[k] for k in
                                       ("pose", "start_counter", "stop_counter", "label",
                                        "expected_up") if k in d}))
 
-    def decompress_chunk(self, body) -> bytes:
-        """Decompress one chunk record's body (runs on a worker thread: the codecs drop the GIL)."""
-        ch = mr.parse_chunk(body)
+    def prepare_chunk(self, body: int, length: int, specs: dict) -> list | None:
+        """Read, decompress and parse one chunk on a worker thread (pread, the codecs and
+        numpy's copies drop the GIL). Returns its items, or None when the chunk defines
+        schemas or channels and must be walked in order on the main thread."""
+        data = self.decompress_chunk(body, length)
+        return parse_chunk_records(data, specs), data
+
+    def decompress_chunk(self, body: int, length: int) -> bytes:
+        ch = mr.parse_chunk(self.buf.read(body, length))
         self.compressions.add(ch.compression)
         try:
             data = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
@@ -159,42 +162,15 @@ class _Reader:
             raise _Corrupt("chunk fails its CRC check")
         return data
 
-    def walk_chunk(self, data: bytes) -> None:
-        pos, end = 0, len(data)
-        while pos < end:
-            if pos + 9 > end:
-                raise _Corrupt("chunk ends inside a record")
-            op, length = struct.unpack_from("<BQ", data, pos)
-            body = pos + 9
-            if body + length > end:
-                raise _Corrupt("chunk ends inside a record")
-            if op == mr.OP_MESSAGE:
-                cid = struct.unpack_from("<H", data, body)[0]
-                fixed = self.fixed.get(cid)
-                if fixed is not None and length == fixed[0].itemsize - 9:
-                    pos += self.take_run(data, pos, cid, fixed)
-                    continue
-                self.on_message_bytes(data, body, length)
-            elif op == mr.OP_SCHEMA:
-                self.on_schema(data[body : body + length])
-            elif op == mr.OP_CHANNEL:
-                self.on_channel(data[body : body + length])
-            pos = body + length
+    def specs(self) -> dict:
+        return {cid: (dtype, sink.spec) for cid, (dtype, sink) in self.fixed.items()}
 
-    @staticmethod
-    def take_run(data: bytes, pos: int, cid: int, fixed) -> int:
-        """View the longest run of same-channel fixed records from ``pos``; returns its bytes."""
-        dtype, sink = fixed
-        n = (len(data) - pos) // dtype.itemsize
-        rec = np.frombuffer(data, dtype, count=n, offset=pos)
-        ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == dtype.itemsize - 9)
-        ok &= rec["channel_id"] == cid
-        k = n if ok.all() else int(np.argmin(ok))
-        run = rec[:k]
-        if run["payload"]["encap"][0] != ss.CDR_LE_HEADER:
-            raise ImucalError("messages are not little-endian plain CDR: not written by imucal")
-        sink.add(run)
-        return k * dtype.itemsize
+    def apply(self, items: list) -> None:
+        for cid, value in items:
+            if cid is None:
+                self.on_message_bytes(value, 9, len(value) - 9)
+            else:
+                self.fixed[cid][1].add(value)
 
     def top_level(self) -> list[tuple[int, int, int]]:
         """All complete top-level records up to DataEnd/Footer; notes truncation."""
@@ -226,20 +202,22 @@ class _Reader:
                     if op == mr.OP_CHUNK:
                         while next_chunk < len(chunks) and next_chunk < done_chunk + _AHEAD:
                             b, n = chunks[next_chunk]
-                            pending[next_chunk] = pool.submit(self.decompress_chunk,
-                                                              buf[b : b + n])
+                            pending[next_chunk] = pool.submit(self.prepare_chunk, b, n,
+                                                              self.specs())
                             next_chunk += 1
-                        data = pending.pop(done_chunk).result()
+                        items, data = pending.pop(done_chunk).result()
                         done_chunk += 1
-                        self.walk_chunk(data)
+                        if items is None:
+                            items = parse_chunk_records(data, self.specs(), self)
+                        self.apply(items)
                     elif op == mr.OP_MESSAGE:
-                        self.on_message_bytes(buf, body, length)
+                        self.on_message_bytes(buf.read(pos, length + 9), 9, length)
                     elif op == mr.OP_SCHEMA:
-                        self.on_schema(buf[body : body + length])
+                        self.on_schema(buf.read(body, length))
                     elif op == mr.OP_CHANNEL:
-                        self.on_channel(buf[body : body + length])
+                        self.on_channel(buf.read(body, length))
                     elif op == mr.OP_METADATA:
-                        name, values = mr.parse_metadata(buf[body : body + length])
+                        name, values = mr.parse_metadata(buf.read(body, length))
                         self.metadata[name] = values
                 except _Corrupt as c:
                     self.truncated, self.recovered = True, pos
@@ -262,7 +240,63 @@ class _Corrupt(Exception):
     pass
 
 
-def _open_buffer(path: Path):
+def extract_fields(records: np.ndarray, spec: dict) -> dict[str, np.ndarray]:
+    """Compact copies of a fixed channel's fields from a structured array of records."""
+    payload = records["payload"]
+    return {f: (records[f] if f == "log_time" else payload[f]).copy() for f in spec}
+
+
+def take_run(data: bytes, pos: int, cid: int, dtype: np.dtype, spec: dict):
+    """The longest run of same-channel fixed-size records from ``pos``, viewed with numpy:
+    returns (its length in bytes, its fields)."""
+    n = (len(data) - pos) // dtype.itemsize
+    rec = np.frombuffer(data, dtype, count=n, offset=pos)
+    ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == dtype.itemsize - 9)
+    ok &= rec["channel_id"] == cid
+    k = n if ok.all() else int(np.argmin(ok))
+    run = rec[:k]
+    if run["payload"]["encap"][0] != ss.CDR_LE_HEADER:
+        raise ImucalError("messages are not little-endian plain CDR: not written by imucal")
+    return k * dtype.itemsize, extract_fields(run, spec)
+
+
+def parse_chunk_records(data: bytes, specs: dict, reader: _Reader | None = None) -> list | None:
+    """Split a decompressed chunk into items: (channel id, fields) for runs of fixed-size
+    messages of known channels, (None, record bytes) for any other message.
+
+    A schema or channel record inside the chunk changes how the rest must be read: without a
+    ``reader`` to register it with, returns None; with one, registers it and goes on."""
+    items: list = []
+    pos, end = 0, len(data)
+    while pos < end:
+        if pos + 9 > end:
+            raise _Corrupt("chunk ends inside a record")
+        op, length = struct.unpack_from("<BQ", data, pos)
+        body = pos + 9
+        if body + length > end:
+            raise _Corrupt("chunk ends inside a record")
+        if op == mr.OP_MESSAGE:
+            cid = struct.unpack_from("<H", data, body)[0]
+            fixed = specs.get(cid)
+            if fixed is not None and length == fixed[0].itemsize - 9:
+                size, fields = take_run(data, pos, cid, *fixed)
+                items.append((cid, fields))
+                pos += size
+                continue
+            items.append((None, data[pos : body + length]))
+        elif op in (mr.OP_SCHEMA, mr.OP_CHANNEL):
+            if reader is None:
+                return None
+            if op == mr.OP_SCHEMA:
+                reader.on_schema(data[body : body + length])
+            else:
+                reader.on_channel(data[body : body + length])
+                specs = reader.specs()
+        pos = body + length
+    return items
+
+
+def _open_file(path: Path) -> mr.PreadFile:
     if not path.exists():
         raise ImucalError(f"{path}: no such file")
     if path.is_dir():
@@ -276,7 +310,7 @@ def _open_buffer(path: Path):
             raise ImucalError(
                 f"{path}: not an MCAP file (bad magic); give a session .mcap or a contract .csv"
             )
-        return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    return mr.PreadFile(path)
 
 
 def read_session(path: str | Path, *, warn: bool = True, verify: bool = False) -> Session:
@@ -284,19 +318,13 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = False) -
     truncated file up to its last complete chunk, warning (``ImucalWarning``) when ``warn``.
     ``verify`` checks every chunk's CRC (a damaged chunk then ends the readable part)."""
     path = Path(path)
-    buf = _open_buffer(path)
-    view = memoryview(buf)
+    src = _open_file(path)
     try:
-        reader = _Reader(view, path, verify)
+        reader = _Reader(src, path, verify)
         reader.read()
-        session = _assemble(reader, path, len(buf))
+        session = _assemble(reader, path, src.size)
     finally:
-        reader = None
-        view.release()
-        try:
-            buf.close()
-        except BufferError:  # a slice is still alive somewhere; the GC will close the map
-            pass
+        src.close()
     if session.truncated and warn:
         warnings.warn(
             f"{path.name}: {r_problem(session)}; recovered {session.samples} samples "
