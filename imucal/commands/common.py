@@ -44,17 +44,29 @@ GyroRange = Annotated[
     int, typer.Option("--gyro-range", help="Full-scale range (deg/s) for --gyro-unit counts: "
                       "250, 500, 1000 or 2000.", rich_help_panel="CSV input")
 ]
+CalibrationPath = Annotated[
+    Path | None,
+    typer.Option("--calibration", help="Apply this calibration file (from `imucal calibrate -o`) "
+                 "to the samples first.", show_default=False),
+]
 JsonFlag = Annotated[
     bool, typer.Option("--json", help="Print exactly one JSON object on stdout, nothing else.")
 ]
 
 
 def load_input(path: Path, accel_unit: str = "mps2", gyro_unit: str = "rads",
-               accel_range: int = 2, gyro_range: int = 250) -> ImuData:
-    """Load a session or contract CSV with the shared unit options."""
+               accel_range: int = 2, gyro_range: int = 250,
+               calibration: Path | None = None) -> ImuData:
+    """Load a session or contract CSV with the shared unit options (and calibration)."""
     from imucal.io.csv_io import CsvUnits
     from imucal.io.load import load_imu
 
+    if calibration is not None:
+        from imucal.io.calibration_file import apply_calibration, read_calibration
+
+        cal = read_calibration(calibration)
+        return apply_calibration(load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range,
+                                                         gyro_range)), cal)
     return load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range))
 
 

@@ -11,6 +11,7 @@ import typer
 from imucal.commands.common import (
     AccelRange,
     AccelUnit,
+    CalibrationPath,
     GyroRange,
     GyroUnit,
     InputPath,
@@ -32,6 +33,7 @@ def export_cmd(
     gyro_unit: GyroUnit = "rads",
     accel_range: AccelRange = 2,
     gyro_range: GyroRange = 250,
+    calibration: CalibrationPath = None,
 ) -> None:
     """Write a session's samples as a contract CSV in SI units.
 
@@ -40,7 +42,7 @@ def export_cmd(
     removed); dropped samples leave gaps in t."""
     from imucal.io.csv_io import write_imu_csv, write_reference_csv
 
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
     if reference is not None and data.truth_q is None:
         raise ImucalError(f"{session.name} has no ground truth; drop --reference")
     for p in (output, reference):

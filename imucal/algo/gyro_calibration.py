@@ -1,0 +1,141 @@
+"""Gyroscope calibration: the bias from still intervals (the thesis' clipped statistics, with the
+Earth's rotation removed), and scale factors and misalignment from the rotations between still
+poses (imu_tk's method: integrating the corrected gyro between consecutive poses must turn the
+first pose's gravity direction into the second's).
+
+Frames: sensor frame; up vectors are unit vectors of the world's up direction seen in the sensor
+frame (the direction of the calibrated accelerometer's mean in a still pose).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from imucal.algo import quaternion as quat
+from imucal.algo.clipped_stats import DEFAULT_CLIP, ClipSettings, clipped_mean
+from imucal.algo.gravity import EARTH_RATE
+from imucal.algo.integration import integrate_segments
+
+
+def earth_rate_sensor(up: np.ndarray, latitude_deg: float,
+                      heading_deg: float | None = None) -> np.ndarray:
+    """The Earth's rotation seen in the sensor frame, rad/s, for a still pose with world up
+    ``up`` (unit, sensor frame). Without ``heading_deg`` only the vertical part
+    Ω·sin B·up is known; with it (azimuth of the sensor x axis' horizontal projection,
+    clockwise from north) the horizontal part Ω·cos B·north is added too."""
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    b = math.radians(latitude_deg)
+    w = EARTH_RATE * math.sin(b) * up
+    if heading_deg is None:
+        return w
+    x = np.array([1.0, 0.0, 0.0])
+    x_h = x - up * up[0]  # sensor x projected on the horizontal plane (sensor coordinates)
+    if np.linalg.norm(x_h) < 1e-6:
+        raise ValueError("the sensor x axis is vertical: heading is undefined")
+    x_h /= np.linalg.norm(x_h)
+    east_of_x = np.cross(x_h, up)  # 90° clockwise from x_h seen from above
+    h = math.radians(heading_deg)
+    north = math.cos(h) * x_h - math.sin(h) * east_of_x
+    return w + EARTH_RATE * math.cos(b) * north
+
+
+@dataclass
+class GyroBias:
+    bias: np.ndarray
+    sigma: np.ndarray
+    per_interval: np.ndarray
+    """I×3 clipped means of each interval, Earth rate removed."""
+    earth_rate_removed: str
+    """"none", "vertical" or "full"."""
+
+
+def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
+              latitude_deg: float | None, heading_deg: float | None = None,
+              clip: ClipSettings = DEFAULT_CLIP) -> GyroBias:
+    """Bias (rad/s) from still intervals: each interval's clipped mean minus the Earth rate it
+    sees (when the latitude is known), combined weighted by length."""
+    means, sigmas, weights = [], [], []
+    for k, g in enumerate(gyro_intervals):
+        m, s = clipped_mean(g, clip)
+        if latitude_deg is not None and ups is not None:
+            m = m - earth_rate_sensor(ups[k], latitude_deg, heading_deg)
+        means.append(m)
+        sigmas.append(s)
+        weights.append(len(g))
+    w = np.asarray(weights, float)
+    w /= w.sum()
+    means = np.array(means)
+    bias = w @ means
+    sigma = np.sqrt((w[:, None] ** 2 * np.array(sigmas) ** 2).sum(axis=0))
+    mode = "none" if latitude_deg is None else ("full" if heading_deg is not None else "vertical")
+    return GyroBias(bias, sigma, means, mode)
+
+
+@dataclass
+class GyroRotationFit:
+    matrix: np.ndarray
+    """M of corrected = M @ (measured − bias)."""
+    sigma: np.ndarray
+    """1σ of M's nine entries (row-major 3×3)."""
+    residual_rms: float
+    """RMS of the up-vector mismatch after the fit (unit vectors; ≈ rad)."""
+    residual_rms_start: float
+    transitions: int
+
+
+def _predict(m: np.ndarray, unbiased: np.ndarray, t: np.ndarray, starts, ends,
+             up0: np.ndarray) -> np.ndarray:
+    q = integrate_segments(unbiased @ m.T, t, starts, ends)
+    return quat.rotate_inverse(q, up0)
+
+
+def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
+                       transitions: list[tuple[int, int]], up0: np.ndarray, up1: np.ndarray,
+                       max_iter: int = 30) -> GyroRotationFit:
+    """Scale factors and misalignment (all nine entries of M) from rotations between poses.
+
+    ``transitions``: (start, end) sample indices of each move (end of one still interval to the
+    start of the next); ``up0``/``up1``: the up vectors before and after each move. Gauss–Newton
+    with a central-difference Jacobian; 1σ from σ̂²(JᵀJ)⁻¹."""
+    unbiased = np.asarray(gyro, float) - bias
+    starts = np.array([a for a, _ in transitions])
+    ends = np.array([b for _, b in transitions])
+    up0 = np.asarray(up0, float)
+    up1 = np.asarray(up1, float)
+
+    def resid(p):
+        return (_predict(p.reshape(3, 3), unbiased, t, starts, ends, up0) - up1).ravel()
+
+    p = np.eye(3).ravel()
+    r = resid(p)
+    rms0 = float(np.sqrt(np.mean(r * r)))
+    lam = 1e-6
+    for _ in range(max_iter):
+        jac = np.empty((len(r), 9))
+        for k in range(9):
+            e = np.zeros(9)
+            e[k] = 1e-6
+            jac[:, k] = (resid(p + e) - resid(p - e)) / 2e-6
+        h = jac.T @ jac
+        step = np.linalg.solve(h + lam * np.diag(np.diag(h)), -jac.T @ r)
+        r_new = resid(p + step)
+        if r_new @ r_new < r @ r:
+            p, r = p + step, r_new
+            lam = max(lam / 10, 1e-12)
+            if np.abs(step).max() < 1e-10:
+                break
+        else:
+            lam *= 10
+            if lam > 1e6:
+                break
+    dof = max(len(r) - 9, 1)
+    try:
+        cov = (r @ r) / dof * np.linalg.inv(h)
+        sigma = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        sigma = np.full(9, np.nan)
+    return GyroRotationFit(p.reshape(3, 3), sigma, float(np.sqrt(np.mean(r * r))), rms0,
+                           len(transitions))

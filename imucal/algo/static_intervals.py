@@ -1,0 +1,89 @@
+"""Static-interval detection: a sliding-window variance detector (as imu_tk's, Tedaldi et al.
+2014): the norm of the per-axis sample variance over a centred window of ``window`` samples is
+compared with a threshold; runs below it are still.
+
+``variance_norm`` is the fast version (cumulative sums); ``variance_norm_reference`` the obvious
+one (a variance per window), kept equal by a test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Interval:
+    """Samples ``start`` .. ``end`` (inclusive indices) detected as still."""
+
+    start: int
+    end: int
+
+    @property
+    def samples(self) -> int:
+        return self.end - self.start + 1
+
+
+def _odd_window(window: int) -> int:
+    window = max(int(window), 11)
+    return window if window % 2 else window + 1
+
+
+def variance_norm(x: np.ndarray, window: int) -> np.ndarray:
+    """‖var(x[i−h : i+h+1])‖ (sample variance, n−1) for each centre i in [h, N−h); NaN elsewhere.
+
+    ``x`` N×3. Computed with cumulative sums of the globally centred data (float64), O(N)."""
+    window = _odd_window(window)
+    h = window // 2
+    n = len(x)
+    out = np.full(n, np.nan)
+    if n <= window:
+        return out
+    xc = np.asarray(x, dtype=np.float64) - np.mean(x, axis=0)
+    c1 = np.zeros((n + 1, 3))
+    c2 = np.zeros((n + 1, 3))
+    np.cumsum(xc, axis=0, out=c1[1:])
+    np.cumsum(xc * xc, axis=0, out=c2[1:])
+    s1 = c1[window:] - c1[:-window]
+    s2 = c2[window:] - c2[:-window]
+    var = (s2 - s1 * s1 / window) / (window - 1)
+    np.maximum(var, 0.0, out=var)
+    out[h : n - h] = np.linalg.norm(var, axis=1)
+    return out
+
+
+def variance_norm_reference(x: np.ndarray, window: int) -> np.ndarray:
+    """The obvious version of :func:`variance_norm`: one two-pass variance per window."""
+    window = _odd_window(window)
+    h = window // 2
+    n = len(x)
+    out = np.full(n, np.nan)
+    if n <= window:
+        return out
+    w = np.lib.stride_tricks.sliding_window_view(np.asarray(x, float), window, axis=0)
+    out[h : n - h] = np.linalg.norm(np.var(w, axis=2, ddof=1), axis=1)
+    return out
+
+
+def detect(vnorm: np.ndarray, threshold: float, window: int) -> list[Interval]:
+    """Still intervals where ``vnorm`` < ``threshold``: an interval starts at the first centre
+    below the threshold and ends at the first centre at or above it (imu_tk's convention); an
+    interval still open at the end closes at N−h−1."""
+    h = _odd_window(window) // 2
+    n = len(vnorm)
+    if n <= 2 * h + 1:
+        return []
+    still = np.zeros(n, bool)
+    still[h : n - h] = vnorm[h : n - h] < threshold
+    d = np.diff(still.astype(np.int8))
+    starts = np.flatnonzero(d == 1) + 1
+    ends = np.flatnonzero(d == -1) + 1  # the first centre that is not still
+    ends[ends == n - h] = n - h - 1  # still up to the last centre: closes there
+    return [Interval(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def initial_variance_norm(x: np.ndarray, n_init: int) -> float:
+    """‖var‖ (n−1) of the first ``n_init`` + 1 samples (the initial still period, as imu_tk)."""
+    seg = np.asarray(x[: n_init + 1], float)
+    return float(np.linalg.norm(np.var(seg, axis=0, ddof=1)))

@@ -1,0 +1,157 @@
+"""`imucal calibrate`: accelerometer and gyro calibration from still poses."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from imucal.commands.common import (
+    AccelRange,
+    AccelUnit,
+    GyroRange,
+    GyroUnit,
+    InputPath,
+    JsonFlag,
+    console,
+    load_input,
+    print_json,
+    warn,
+)
+from imucal.errors import ImucalError
+
+EXPORTS = ("i2cdevlib",)
+
+
+def calibrate_cmd(
+    session: InputPath,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the calibration "
+                                                "file (JSON) here.", show_default=False)] = None,
+    method: Annotated[str, typer.Option(help="auto: multi-position when there are at least "
+                                        "--min-poses poses, else six-position; six: axis up/down "
+                                        "closed form; multi: nonlinear least squares on "
+                                        "‖C·(l − b)‖ = g.")] = "auto",
+    gravity: Annotated[float | None, typer.Option(help="Local gravity, m/s².")] = None,
+    latitude: Annotated[float | None, typer.Option(
+        help="Latitude, deg: local gravity from the normal-gravity formula, and the vertical "
+        "part of the Earth's rotation (Ω·sin B along the up axis of each pose) is removed from "
+        "the gyro bias.")] = None,
+    height: Annotated[float, typer.Option(help="Height above the ellipsoid, m (with "
+                                          "--latitude).")] = 0.0,
+    heading: Annotated[float | None, typer.Option(
+        help="Heading of the sensor x axis, deg clockwise from north: also removes the "
+        "horizontal Earth rate Ω·cos B (right only if no pose was turned about the "
+        "vertical, e.g. a single still recording).")] = None,
+    use: Annotated[str, typer.Option(help="multi: fit all still samples, or one mean per "
+                                     "pose (samples|means).")] = "samples",
+    start: Annotated[str, typer.Option(help="multi start values: auto, six, nominal.")] = "auto",
+    window: Annotated[float, typer.Option(help="Still detector window, s.")] = 1.0,
+    init: Annotated[float, typer.Option(help="Initial still period, s, that sets the detector "
+                                        "threshold.")] = 10.0,
+    threshold: Annotated[float | None, typer.Option(
+        help="Absolute detector threshold (norm of the accelerometer variance, (m/s²)²), "
+        "instead of multiples of the initial period's.")] = None,
+    min_still: Annotated[float, typer.Option(help="Shortest still interval, s.")] = 1.0,
+    min_poses: Annotated[int, typer.Option(help="Poses needed for multi-position.")] = 12,
+    selection: Annotated[str, typer.Option(
+        help="Threshold multiplier choice: per-sample (lowest residual per sample) or summed "
+        "(lowest total cost, as imu_tk).")] = "per-sample",
+    samples_per_pose: Annotated[int | None, typer.Option(
+        help="Use only the first N samples of each still interval (imu_tk uses 100).")] = None,
+    no_annotations: Annotated[bool, typer.Option(
+        "--no-annotations", help="Ignore pose annotations; detect still intervals.")] = False,
+    export: Annotated[str | None, typer.Option(
+        help="Also print the calibration for another tool: i2cdevlib (MPU-6050 offset "
+        "registers and the setXAccelOffset(…) lines for an Arduino sketch).")] = None,
+    json_out: JsonFlag = False,
+    accel_unit: AccelUnit = "mps2",
+    gyro_unit: GyroUnit = "rads",
+    accel_range: AccelRange = 2,
+    gyro_range: GyroRange = 250,
+) -> None:
+    """Calibrate the accelerometer (bias, scale, non-orthogonality) and the gyro (bias; scale
+    and misalignment when the session has moves between poses).
+
+    Still poses come from the session's pose annotations (guided captures) or are detected
+    with a sliding-window variance detector. Prints a table with 1σ for every parameter; -o
+    writes the calibration file that every analysis command takes with --calibration."""
+    from imucal.analysis.calibrate import CalibrationSettings, calibrate, i2cdevlib_offsets
+    from imucal.io.calibration_file import write_calibration
+
+    if export is not None and export not in EXPORTS:
+        raise ImucalError(f"--export must be one of {', '.join(EXPORTS)}")
+    if use not in ("samples", "means"):
+        raise ImucalError("--use must be samples or means")
+    if start not in ("auto", "six", "nominal"):
+        raise ImucalError("--start must be auto, six or nominal")
+    if selection not in ("per-sample", "summed"):
+        raise ImucalError("--selection must be per-sample or summed")
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
+    settings = CalibrationSettings(
+        method=method, use=use, start=start, gravity=gravity, latitude=latitude, height=height,
+        heading=heading, window_s=window, init_s=init, threshold=threshold,
+        min_still_s=min_still, min_poses=min_poses, selection=selection,
+        samples_per_pose=samples_per_pose, use_annotations=not no_annotations,
+    )
+    result = calibrate(data, settings)
+    obj = result.to_json()
+    if export == "i2cdevlib":
+        obj["i2cdevlib"] = i2cdevlib_offsets(result)
+    if output is not None:
+        write_calibration(output, obj)
+    for w in result.warnings:
+        warn(w)
+    if json_out:
+        print_json(obj)
+        return
+    _print_table(result, obj)
+    if output is not None:
+        console.print(f"[green]wrote[/] {output}")
+
+
+def _pm(v: float, s: float | None, fmt: str) -> str:
+    return (fmt % v) + ("" if s is None or not np.isfinite(s) else (" ± " + fmt % s))
+
+
+def _print_table(r, obj: dict) -> None:
+    g0 = 9.80665
+    t = Table(title=f"{r.source}: {r.method}-position calibration, {len(r.intervals)} poses "
+              f"({r.interval_source}), g = {r.gravity:.5f} m/s²", title_justify="left")
+    t.add_column("accelerometer")
+    for ax in "xyz":
+        t.add_column(ax, justify="right")
+    s = r.accel_sigma
+    t.add_row("bias, mg", *[_pm(r.accel_bias[i] / g0 * 1e3, None if s is None else
+                                s[i] / g0 * 1e3, "%.2f") for i in range(3)])
+    t.add_row("scale error, %", *[_pm((r.accel_scale[i] - 1) * 100, None if s is None else
+                                      s[3 + i] * 100, "%.3f") for i in range(3)])
+    t.add_row("α yz / zy / zx, deg", *[
+        _pm(math.degrees(r.accel_angles[i]), None if s is None else math.degrees(s[6 + i]),
+            "%.3f") for i in range(3)])
+    console.print(t)
+    console.print(f"  |a| − g residual RMS: {r.residual_before * 1e3:.2f} mm/s² before → "
+                  f"{r.residual_after * 1e3:.2f} mm/s² after ({r.samples_used:,} samples)")
+    gt = Table(title="gyroscope", title_justify="left")
+    gt.add_column("")
+    for ax in "xyz":
+        gt.add_column(ax, justify="right")
+    gt.add_row("bias, deg/s", *[_pm(math.degrees(r.gyro_bias[i]),
+                                    math.degrees(r.gyro_bias_sigma[i]), "%.4f") for i in range(3)])
+    gs = np.asarray(obj["gyro"]["scale"])
+    gt.add_row("scale error, %", *[f"{(v - 1) * 100:.3f}" for v in gs])
+    console.print(gt)
+    er = {"none": "not removed (give --latitude)", "vertical": "vertical part removed",
+          "full": "removed (vertical and horizontal)"}[r.earth_rate]
+    console.print(f"  gyro: {r.gyro_method}; Earth rate {er}")
+    if "i2cdevlib" in obj:
+        console.print("  i2cdevlib (paste into setup(), after mpu.initialize()):")
+        for line in obj["i2cdevlib"]["arduino"]:
+            console.print(f"    {line}")
+
+
+def register(app) -> None:
+    app.command("calibrate")(calibrate_cmd)
