@@ -1,0 +1,344 @@
+"""Calibration against truth: the simulator's known errors, imu_tk's and the Ferraris method's
+published reference results, the Cramér–Rao bound, and the refusals."""
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import SHARED_DATA, assert_one_line_error, run_cli
+
+from imucal.algo import multi_position as mp
+from imucal.algo import six_position as sp
+from imucal.algo import static_intervals as si
+from imucal.algo.gyro_calibration import earth_rate_sensor, fit_gyro_rotations
+from imucal.algo.integration import integrate_segments, integrate_segments_reference
+from imucal.algo.sensor_model import NoiseSettings
+from imucal.analysis.calibrate import CalibrationSettings, calibrate, i2cdevlib_offsets
+from imucal.errors import ImucalError
+from imucal.io.imu_data import ImuData, PoseSpan
+from imucal.io.load import load_imu
+from imucal.io.simulator import SimSettings, simulate
+
+XSENS = SHARED_DATA / "imu_tk_xsens"
+FERRARIS = SHARED_DATA / "madlab_ferraris"
+needs_shared = pytest.mark.skipif(not SHARED_DATA.exists(), reason="../shared/data not present")
+
+QUIET = NoiseSettings(accel_random_walk=0.0, gyro_random_walk=0.0)
+
+
+def quiet_multi(tmp_path, seed=21, poses=26, spp=600, **kw):
+    path = tmp_path / f"multi_{seed}.mcap"
+    simulate(SimSettings(scenario="multi-position", seed=seed, poses=poses, samples_per_pose=spp,
+                         noise=QUIET, warmup_c=0.0, **kw)).write(path)
+    return load_imu(path)
+
+
+def true_triangular(tp):
+    return mp.triangular_from_matrix(np.array(tp["accel_calibration"]["matrix"]))
+
+
+def test_multi_position_recovers_truth_within_3_sigma(tmp_path):
+    d = quiet_multi(tmp_path)
+    r = calibrate(d, CalibrationSettings(latitude=50.45, height=180.0))
+    assert math.isclose(r.gravity, d.truth_params["gravity"], rel_tol=1e-9)
+    tp = d.truth_params
+    s_true, a_true = true_triangular(tp)
+    truth = np.concatenate([tp["accel_bias"], s_true, a_true])
+    est = np.concatenate([r.accel_bias, r.accel_scale, r.accel_angles])
+    z = (est - truth) / r.accel_sigma
+    assert np.all(np.abs(z) < 3.0), z
+    assert r.method == "multi" and len(r.intervals) == 26
+    assert r.residual_after < 0.2 * r.residual_before
+    # calibrated still norms equal local gravity
+    assert abs(r.norms_after.mean() - tp["gravity"]) < 1e-3
+    assert np.allclose(r.norms_after, tp["gravity"], atol=6e-3)  # pose means: σ ≈ 1.5 mm/s²
+    # gyro bias, with the vertical Earth rate removed
+    zg = (r.gyro_bias - np.array(tp["gyro_bias"])) / r.gyro_bias_sigma
+    assert np.all(np.abs(zg) < 4.0), zg
+    # gyro matrix, expressed in the accelerometer-defined frame: M = Q·T_g⁻¹ with Q = C·T_a
+    q = r.accel_matrix @ np.array(tp["accel_T"])
+    m_true = q @ np.linalg.inv(np.array(tp["gyro_T"]))
+    assert np.abs(r.gyro_matrix - m_true).max() < 2e-3, r.gyro_matrix - m_true
+    assert "rotations" in r.gyro_method
+
+
+def test_earth_rate_removal_matters(tmp_path):
+    """A still, level sensor at 50°N: its gyro reads bias + Ω·sin B along up (plus Ω·cos B north);
+    removing the vertical part (and with the heading, all of it) recovers the bias."""
+    from imucal.algo.gyro_calibration import gyro_bias
+    from imucal.algo.quaternion import rotate_inverse, to_euler
+
+    path = tmp_path / "still.mcap"
+    simulate(SimSettings(scenario="static", seed=3, duration_s=600.0, noise=QUIET)).write(path)
+    d = load_imu(path)
+    true_b = np.array(d.truth_params["gyro_bias"])
+    up = rotate_inverse(d.truth_q[0], [0, 0, 1.0])
+    none = gyro_bias([d.gyro], None, None)
+    vertical = gyro_bias([d.gyro], [up], 50.45)
+    # heading of the sensor x axis, clockwise from north, from the true attitude (ENU world)
+    x_world = np.array(d.truth_q[0])
+    yaw = to_euler(x_world)[2]
+    heading = 90.0 - math.degrees(yaw)
+    full = gyro_bias([d.gyro], [up], 50.45, heading_deg=heading)
+    e_none, e_vert, e_full = (np.linalg.norm(r.bias - true_b) for r in (none, vertical, full))
+    assert e_none > 4e-5 and e_full < 1e-5, (e_none, e_vert, e_full)
+    assert e_full < e_vert < e_none
+    assert full.earth_rate_removed == "full" and vertical.earth_rate_removed == "vertical"
+
+
+def test_earth_rate_sensor_frame():
+    up = np.array([0.0, 0.0, 1.0])
+    w = earth_rate_sensor(up, 90.0)
+    assert np.allclose(w, [0, 0, 7.292115e-5])
+    # level, x pointing north at the equator: all of it along x
+    w = earth_rate_sensor(up, 0.0, heading_deg=0.0)
+    assert np.allclose(w, [7.292115e-5, 0, 0], atol=1e-12)
+    # x pointing east: Earth's rate is along −y (north is to the sensor's left... y points north)
+    w = earth_rate_sensor(up, 0.0, heading_deg=90.0)
+    assert np.allclose(w, [0, 7.292115e-5, 0], atol=1e-12)
+
+
+def test_six_position_from_simulation(tmp_path):
+    path = tmp_path / "six.mcap"
+    simulate(SimSettings(scenario="six-position", seed=4, samples_per_pose=2000, noise=QUIET,
+                         warmup_c=0.0)).write(path)
+    d = load_imu(path)
+    r = calibrate(d)
+    tp = d.truth_params
+    assert r.method == "six"
+    assert np.abs(r.accel_bias - np.array(tp["accel_bias"])).max() < 0.002 * 9.81
+    # the six-position matrix includes the ~1.5° placement tilts; the norms are still right
+    assert np.allclose(r.norms_after, r.gravity, atol=2e-3)
+
+
+def test_six_position_refuses_missing_orientation(tmp_path):
+    path = tmp_path / "six.mcap"
+    simulate(SimSettings(scenario="six-position", seed=4, samples_per_pose=300)).write(path)
+    d = load_imu(path)
+    d.poses = [p for p in d.poses if p.label != "y down"]
+    with pytest.raises(ImucalError, match="missing: y down"):
+        calibrate(d, CalibrationSettings(method="six"))
+
+
+def test_too_few_poses_says_how_many_more(tmp_path):
+    d = quiet_multi(tmp_path, seed=23, poses=8, spp=200)
+    with pytest.raises(ImucalError, match=r"at least 12 \(4 more\)"):
+        calibrate(d, CalibrationSettings(method="multi"))
+
+
+def _synthetic(ups, n=400, noise=0.03, seed=0, scale=1.0):
+    rng = np.random.default_rng(seed)
+    blocks, poses, k = [], [], 0
+    for i, u in enumerate(ups):
+        u = np.asarray(u, float) / np.linalg.norm(u)
+        blocks.append(np.tile(u * 9.81 * scale, (n, 1)) + rng.normal(0, noise, (n, 3)))
+        poses.append(PoseSpan(i, k, k + n))
+        k += n
+    acc = np.concatenate(blocks)
+    return ImuData(t=np.arange(k) * 0.01, accel=acc, gyro=rng.normal(0, 1e-3, (k, 3)), temp=None,
+                   rate_hz=100.0, source="test", name="synthetic", poses=poses)
+
+
+def test_refuses_poses_that_are_not_diverse():
+    rng = np.random.default_rng(3)
+    ups = [np.array([0, 0, 1.0]) + rng.normal(0, 0.25, 3) for _ in range(16)]
+    with pytest.raises(ImucalError, match="not diverse enough"):
+        calibrate(_synthetic(ups), CalibrationSettings(method="multi"))
+
+
+def test_refuses_wrong_units():
+    ups = mp.np.random.default_rng(1).normal(size=(16, 3))
+    d = _synthetic(ups, scale=1 / 9.81)  # data in g, read as m/s²
+    with pytest.raises(ImucalError, match="--accel-unit"):
+        calibrate(d, CalibrationSettings(method="multi"))
+
+
+def test_refuses_saturated_poses():
+    ups = np.random.default_rng(2).normal(size=(16, 3))
+    d = _synthetic(ups)
+    d.saturated = np.zeros((d.n, 6), bool)
+    d.saturated[450, 2] = True
+    with pytest.raises(ImucalError, match="pose 2 .* saturated .* on z"):
+        calibrate(d, CalibrationSettings(method="multi"))
+
+
+def test_warns_when_temperature_changes(tmp_path):
+    path = tmp_path / "warm.mcap"
+    simulate(SimSettings(scenario="multi-position", seed=5, poses=14, samples_per_pose=300,
+                         warmup_c=6.0, warmup_tau_s=60.0)).write(path)
+    r = calibrate(load_imu(path))
+    assert any("temperature changed" in w for w in r.warnings)
+
+
+def test_detector_finds_poses_without_annotations(tmp_path):
+    d = quiet_multi(tmp_path, seed=24, poses=16, spp=500)
+    annotated = calibrate(d)
+    d.poses = []
+    detected = calibrate(d)
+    assert detected.interval_source == "detector" and len(detected.intervals) == 16
+    assert np.allclose(detected.accel_bias, annotated.accel_bias, atol=2e-3)
+
+
+def test_variance_detector_fast_equals_reference():
+    rng = np.random.default_rng(0)
+    x = np.cumsum(rng.normal(0, 1, (5000, 3)), axis=0) * 0.01 + 30000.0
+    x[1000:2000] += rng.normal(0, 5, (1000, 3))
+    for w in (11, 51, 101):
+        a, b = si.variance_norm(x, w), si.variance_norm_reference(x, w)
+        ok = ~np.isnan(b)
+        assert np.array_equal(np.isnan(a), np.isnan(b))
+        assert np.allclose(a[ok], b[ok], rtol=1e-6, atol=1e-9)
+
+
+def test_detector_interval_convention():
+    x = np.zeros((400, 3))
+    x[150:200] = np.random.default_rng(0).normal(0, 1, (50, 3))  # a move
+    x += np.random.default_rng(1).normal(0, 1e-3, x.shape)
+    iv = si.detect(si.variance_norm(x, 11), 1e-3, 11)
+    assert [(i.start, i.end) for i in iv] == [(5, 145), (205, 394)]
+
+
+def test_gyro_integration_fast_equals_reference():
+    rng = np.random.default_rng(0)
+    rates = rng.normal(0, 2, (3000, 3))
+    t = np.cumsum(rng.uniform(0.004, 0.006, 3000))
+    starts, ends = np.array([0, 10, 1000, 2999]), np.array([3, 900, 2999, 2999])
+    assert np.allclose(integrate_segments(rates, t, starts, ends),
+                       integrate_segments_reference(rates, t, starts, ends), atol=1e-13)
+
+
+def test_cramer_rao_bound_is_reached():
+    rng = np.random.default_rng(7)
+    b, s, a = np.array([0.3, -0.2, 0.5]), np.array([1.02, 0.98, 1.01]), np.array([0.01, -0.005, 0.008])
+    forward = mp.forward_matrix(s, a)
+    ups = mp.np.array(rng.normal(size=(26, 3)))
+    ups /= np.linalg.norm(ups, axis=1, keepdims=True)
+    f_true = np.repeat(ups * 9.81, 500, axis=0)
+    crb = np.sqrt(np.diag(mp.cramer_rao(b, s, a, f_true, 0.03)))
+    errs = []
+    for _ in range(60):
+        x = f_true @ forward.T + b + rng.normal(0, 0.03, f_true.shape)
+        fit = mp.fit(x, 9.81)
+        errs.append(np.concatenate([fit.bias, fit.scale, fit.angles]) - np.concatenate([b, s, a]))
+    rmse = np.sqrt(np.mean(np.square(errs), axis=0))
+    ratio = rmse / crb
+    assert 0.85 < ratio.mean() < 1.15 and np.all((ratio > 0.6) & (ratio < 1.45)), ratio
+
+
+@needs_shared
+def test_reproduces_imu_tk_reference():
+    acc = np.loadtxt(XSENS / "xsens_acc.mat")
+    gyr = np.loadtxt(XSENS / "xsens_gyro.mat")
+    t, x, g = acc[:, 0], acc[:, 1:], gyr[:, 1:]
+    vn = si.variance_norm(x, 101)
+    base = si.initial_variance_norm(x, 5000)
+    best = None
+    for k in range(2, 11):
+        valid = [iv for iv in si.detect(vn, k * base, 101) if iv.end - iv.start >= 100]
+        fit = mp.fit(np.concatenate([x[iv.start:iv.start + 100] for iv in valid]), 9.81744)
+        if best is None or fit.cost < best[1].cost:
+            best = (k, fit, valid)
+    k, fit, valid = best
+    assert k == 6 and len(valid) == 38
+    assert f"{fit.cost:.7f}" == "0.1201312"
+    assert np.allclose(fit.bias, [33124.18, 33275.18, 32364.42], atol=0.005)
+    u = mp.upper_factor(fit.matrix.T @ fit.matrix)  # imu_tk's T·K (upper-triangular) form
+    assert np.allclose(1 / np.diag(u), [414.5, 412.0, 414.6], atol=0.06)
+    # gyro: bias from the initial 50 s, then rotations between the poses in imu_tk's frame
+    gb = g[:5001].mean(axis=0)
+    assert np.allclose(gb, [32777.14, 32459.81, 32511.84], atol=0.005)
+    cal = (x - fit.bias) @ u.T
+    ups = np.array([cal[iv.start:iv.end + 1].mean(0) for iv in valid])
+    ups /= np.linalg.norm(ups, axis=1, keepdims=True)
+    trans = [(int(np.searchsorted(t, t[a.end])), int(np.searchsorted(t, t[b.start])) - 1)
+             for a, b in zip(valid[:-1], valid[1:], strict=True)]
+    gf = fit_gyro_rotations(g / 6258.0, t, gb / 6258.0, trans, ups[:-1], ups[1:])
+    assert np.allclose(1 / np.diag(gf.matrix / 6258.0), [4778, 4764, 4774], atol=1.0)
+
+
+@needs_shared
+def test_reproduces_ferraris_reference(tmp_path):
+    df = pd.read_csv(FERRARIS / "example_ferraris_session.csv")
+    regions = json.loads((FERRARIS / "example_ferraris_session_list.json").read_text())
+    acc = df[["acc_x", "acc_y", "acc_z"]].to_numpy()
+    gyr = df[["gyr_x", "gyr_y", "gyr_z"]].to_numpy()
+    names = {"x_p": "x up", "x_a": "x down", "y_p": "y up", "y_a": "y down", "z_p": "z up",
+             "z_a": "z down"}
+    means = {names[k]: acc[v["start"]:v["end"]].mean(0) for k, v in regions.items() if k in names}
+    for label, m in means.items():  # the automatic axis identification agrees with the labels
+        assert sp.orientation_of(m) == label
+    r = sp.six_position(means, 9.81)
+    assert np.allclose(r.bias, [0.537, -0.616, 0.399], atol=5e-4)
+    assert np.allclose(r.scale, [0.9968, 1.0024, 1.0234], atol=5e-5)
+    static = np.concatenate([gyr[regions[k]["start"]:regions[k]["end"]] for k in names])
+    assert np.allclose(static.mean(0), [-0.600, -0.370, 0.059], atol=5e-4)
+    norms = [np.linalg.norm(((acc[v["start"]:v["end"]] - r.bias) @ r.matrix.T).mean(0))
+             for k, v in regions.items() if k in names]
+    assert 9.8094 < min(norms) and max(norms) < 9.8107
+    # the full pipeline on the same recording as a contract CSV: detection + identification
+    csv = tmp_path / "ferraris.csv"
+    pd.DataFrame({"t": df.n_samples / 102.4, "ax": acc[:, 0], "ay": acc[:, 1], "az": acc[:, 2],
+                  "gx": gyr[:, 0], "gy": gyr[:, 1], "gz": gyr[:, 2]}).to_csv(csv, index=False)
+    out = json.loads(run_cli("calibrate", csv, "--method", "six", "--gyro-unit", "dps",
+                             "--gravity", "9.81", "--init", "3", "--json").stdout)
+    assert np.allclose(out["accel"]["bias"], [0.537, -0.616, 0.399], atol=0.01)
+    assert np.allclose(out["accel"]["scale"], [0.9968, 1.0024, 1.0234], atol=0.002)
+
+
+def test_i2cdevlib_offsets():
+    class R:
+        accel_bias = np.array([0.1, -0.2, 9.80665 * 0.05])
+        gyro_bias = np.radians([1.0, -2.0, 0.5])
+
+    out = i2cdevlib_offsets(R)
+    assert all(v % 2 == 0 for v in out["accel_offset_delta"])  # bit 0 untouched
+    assert out["accel_offset_delta"][2] == -102  # 0.05 g × 2048 LSB/g, even
+    assert out["gyro_offset"] == [-33, 66, -16]  # 32.8 LSB per deg/s, opposite sign
+    assert out["arduino"][3] == "mpu.setXGyroOffset(-33);"
+
+
+def test_calibrate_cli_contract_and_apply(tmp_path, multi_session):
+    cal = tmp_path / "cal.json"
+    proc = run_cli("calibrate", multi_session, "-o", cal, "--json", "--latitude", "50.45")
+    printed = json.loads(proc.stdout)
+    on_disk = json.loads(cal.read_text())
+    assert printed["accel"] == on_disk["accel"] and printed["gyro"] == on_disk["gyro"]
+    assert on_disk["format"] == "imucal-calibration/1"
+    assert on_disk["model"] == "corrected = matrix @ (measured - bias)"
+    assert math.isclose(on_disk["gravity"], 9.8111, abs_tol=1e-3)
+    for k in ("bias", "matrix", "residual_rms"):
+        assert k in on_disk["accel"]
+    assert np.array(on_disk["gyro"]["matrix"]).shape == (3, 3)
+    assert len(on_disk["static_intervals"]["intervals"]) == on_disk["poses"] == 14
+    human = run_cli("calibrate", multi_session).stdout
+    assert "bias, mg" in human and "±" in human and "residual" in human
+    raw_csv, cal_csv = tmp_path / "raw.csv", tmp_path / "cal.csv"
+    run_cli("export", multi_session, "-o", raw_csv)
+    run_cli("export", multi_session, "-o", cal_csv, "--calibration", cal)
+    raw, fixed = load_imu(raw_csv), load_imu(cal_csv)
+    c = np.array(on_disk["accel"]["matrix"])
+    assert np.allclose(fixed.accel, (raw.accel - on_disk["accel"]["bias"]) @ c.T, atol=1e-7)
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "something else"}')
+    assert_one_line_error(run_cli("export", multi_session, "-o", raw_csv, "--calibration", bad,
+                                  check=False), "not an imucal calibration file")
+
+
+def test_calibrate_cli_refusal_is_one_line(tmp_path, flight_session):
+    assert_one_line_error(run_cli("calibrate", flight_session, check=False), "pose")
+
+
+def test_simulated_defaults_are_accurate(tmp_path):
+    """With the default simulator (random walk, self-heating) the result is still close."""
+    path = tmp_path / "m.mcap"
+    simulate(replace(SimSettings(scenario="multi-position", seed=9, poses=26,
+                                 samples_per_pose=1000))).write(path)
+    d = load_imu(path)
+    r = calibrate(d, CalibrationSettings(latitude=50.45))
+    s_true, a_true = true_triangular(d.truth_params)
+    assert np.abs(r.accel_bias - d.truth_params["accel_bias"]).max() < 0.015  # 1.5 mg
+    assert np.abs(r.accel_scale - s_true).max() < 5e-4
+    assert np.degrees(np.abs(r.accel_angles - a_true)).max() < 0.03
