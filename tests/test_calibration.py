@@ -218,14 +218,23 @@ def test_cramer_rao_bound_is_reached():
     ups /= np.linalg.norm(ups, axis=1, keepdims=True)
     f_true = np.repeat(ups * 9.81, 500, axis=0)
     crb = np.sqrt(np.diag(mp.cramer_rao(b, s, a, f_true, 0.03)))
-    errs = []
+    errs, errs_samples = [], []
+    truth = np.concatenate([b, s, a])
     for _ in range(60):
         x = f_true @ forward.T + b + rng.normal(0, 0.03, f_true.shape)
-        fit = mp.fit(x, 9.81)
-        errs.append(np.concatenate([fit.bias, fit.scale, fit.angles]) - np.concatenate([b, s, a]))
+        fit = mp.fit_poses(list(x.reshape(26, 500, 3)), 9.81)
+        errs.append(np.concatenate([fit.bias, fit.scale, fit.angles]) - truth)
+        if len(errs_samples) < 20:
+            f2 = mp.fit(x, 9.81)
+            errs_samples.append(np.concatenate([f2.bias, f2.scale, f2.angles]) - truth)
     rmse = np.sqrt(np.mean(np.square(errs), axis=0))
     ratio = rmse / crb
     assert 0.85 < ratio.mean() < 1.15 and np.all((ratio > 0.6) & (ratio < 1.45)), ratio
+    # the reported 1σ matches the bound too
+    assert np.allclose(fit.sigma / crb, 1.0, atol=0.2)
+    # the per-sample form is biased: its scale errors have a non-zero mean of ≈ σ²/g²
+    mean_scale_err = np.mean(errs_samples, axis=0)[3:6]
+    assert np.all(mean_scale_err > 0) and np.mean(mean_scale_err) > 0.5 * (0.03 / 9.81) ** 2
 
 
 @needs_shared

@@ -137,12 +137,24 @@ def fit(
     start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     max_iter: int = 100,
     tol: float = 1e-15,
+    weights: np.ndarray | None = None,
 ) -> MultiPositionFit:
-    """Solve ‖C(l − b)‖ = g over ``samples`` (N×3 still readings, or pose means).
+    """Solve ‖C(l − b)‖ = g over ``samples`` (N×3 still readings, or pose means with
+    ``weights`` = samples per pose: residuals are scaled by √weight).
 
     ``start`` = (bias, scale, angles); default: nominal (0, 1, 0) when the readings' norms are
     within 20 % of g, else an ellipsoid fit."""
     x = np.asarray(samples, dtype=np.float64)
+    sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=np.float64))
+
+    def res(p):
+        r = residuals(p, x, gravity)
+        return r if sw is None else r * sw
+
+    def jac_of(p):
+        _, j = jacobian(p, x)
+        return j if sw is None else j * sw[:, None]
+
     if start is None:
         norms = np.linalg.norm(x, axis=1)
         if abs(np.median(norms) / gravity - 1) < 0.2:
@@ -153,14 +165,14 @@ def fit(
             p = np.concatenate([b0, s0, a0])
     else:
         p = np.concatenate([np.asarray(v, float) for v in start])
-    r = residuals(p, x, gravity)
+    r = res(p)
     cost = 0.5 * r @ r
-    rms_start = float(np.sqrt(np.mean(r * r)))
+    rms_start = float(np.sqrt(np.mean(residuals(p, x, gravity) ** 2)))
     lam = 1e-3
     iterations = 0
     for _ in range(max_iter):
         iterations += 1
-        _, jac = jacobian(p, x)
+        jac = jac_of(p)
         h = jac.T @ jac
         grad = jac.T @ r
         improved = False
@@ -170,7 +182,7 @@ def fit(
             if p_new[3:6].min() <= 0:
                 lam *= 10
                 continue
-            r_new = residuals(p_new, x, gravity)
+            r_new = res(p_new)
             cost_new = 0.5 * r_new @ r_new
             if cost_new <= cost:
                 improved = True
@@ -183,7 +195,7 @@ def fit(
         lam = max(lam / 10, 1e-12)
         if done:
             break
-    _, jac = jacobian(p, x)
+    jac = jac_of(p)
     h = jac.T @ jac
     dof = max(len(x) - 9, 1)
     sigma2 = (r @ r) / dof
@@ -196,9 +208,44 @@ def fit(
         cov = np.full((9, 9), np.nan)
     return MultiPositionFit(
         bias=p[:3].copy(), scale=p[3:6].copy(), angles=p[6:9].copy(), cov=cov,
-        residual_rms=float(np.sqrt(np.mean(r * r))), residual_rms_start=rms_start,
+        residual_rms=float(np.sqrt(np.mean(residuals(p, x, gravity) ** 2))),
+        residual_rms_start=rms_start,
         cost=float(cost), iterations=iterations, samples=len(x), normal_condition=cond,
     )
+
+
+def fit_poses(
+    poses: list[np.ndarray],
+    gravity: float,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> MultiPositionFit:
+    """Fit pose means weighted by their sample counts, then state the uncertainty from all
+    samples.
+
+    Fitting means removes the bias the noise puts into a per-sample norm (E‖u + ε‖ ≈ ‖u‖ +
+    σ²/g, which no number of samples averages away) while losing no information: the Jacobian
+    is the same for every sample of a pose. The covariance uses the larger of the per-sample
+    residual variance and the pose-mean residual variance (which also sees drift between
+    poses), so it is honest when the model is not exact."""
+    means = np.array([np.mean(p, axis=0) for p in poses])
+    counts = np.array([len(p) for p in poses], float)
+    result = fit(means, gravity, start=start, weights=counts)
+    allx = np.concatenate(poses)
+    p = np.concatenate([result.bias, result.scale, result.angles])
+    r_all = residuals(p, allx, gravity)
+    _, jac = jacobian(p, allx)
+    h = jac.T @ jac
+    r_means = residuals(p, means, gravity)
+    var_samples = float(r_all @ r_all) / max(len(allx) - 9, 1)
+    var_means = float(counts @ r_means**2) / max(len(means) - 9, 1)
+    try:
+        cov = max(var_samples, var_means) * np.linalg.inv(h)
+    except np.linalg.LinAlgError:
+        cov = np.full((9, 9), np.nan)
+    result.cov = cov
+    result.samples = len(allx)
+    result.residual_rms = float(np.sqrt(np.mean(r_all**2)))
+    return result
 
 
 def cramer_rao(bias, scale, angles, true_accel: np.ndarray, noise_sigma: float) -> np.ndarray:

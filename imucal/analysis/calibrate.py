@@ -36,8 +36,9 @@ class CalibrationSettings:
 
     method: str = "auto"
     """auto (multi when there are enough poses, else six), six or multi."""
-    use: str = "samples"
-    """multi: fit every still sample ("samples") or one mean per pose ("means")."""
+    use: str = "means"
+    """multi: fit pose means weighted by their sample counts ("means", unbiased and as precise)
+    or every still sample ("samples", the thesis' form, biased by the noise by ≈ σ²/g)."""
     start: str = "auto"
     """multi start values: auto (six-position result when all six orientations exist, else
     nominal), six, nominal."""
@@ -202,8 +203,12 @@ def _split_at_gaps(data: ImuData, ivs: list[si.Interval]) -> list[tuple[int, int
     return out
 
 
-def _accel_fit(samples: np.ndarray, g: float, start) -> mp.MultiPositionFit:
-    return mp.fit(samples, g, start=start)
+def _accel_fit(data: ImuData, ivs: list[StillInterval], g: float, start, use: str,
+               n: int | None = None) -> mp.MultiPositionFit:
+    if use == "samples":
+        return mp.fit(_pose_samples(data, ivs, n), g, start=start)
+    return mp.fit_poses([data.accel[iv.start:(iv.stop if n is None else iv.start + n)]
+                         for iv in ivs], g, start=start)
 
 
 def _pose_samples(data: ImuData, ivs: list[StillInterval], n: int | None) -> np.ndarray:
@@ -254,7 +259,7 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float,
         if len(ivs) < 6:
             continue
         try:
-            fitres = _accel_fit(_pose_samples(data, ivs, settings.samples_per_pose), g, None)
+            fitres = _accel_fit(data, ivs, g, None, settings.use, settings.samples_per_pose)
         except (np.linalg.LinAlgError, ValueError):
             continue
         score = fitres.cost if settings.selection == "summed" else fitres.residual_rms
@@ -322,8 +327,7 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_SETTINGS) -
             start = (r6.bias, s6, a6)
         elif settings.start == "six":
             raise ImucalError("--start six needs all six axis-up/axis-down poses")
-        pts = samples if settings.use == "samples" else np.array([iv.accel_mean for iv in ivs])
-        fit = _accel_fit(pts, g, start)
+        fit = _accel_fit(data, ivs, g, start, settings.use)
         ups = np.array([(iv.accel_mean - fit.bias) @ fit.matrix.T for iv in ivs])
         missing = mp.missing_directions(ups)
         if fit.normal_condition > 1e8 or len(missing) > 1:
@@ -333,7 +337,7 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_SETTINGS) -
                 f"{', '.join(missing) or 'some directions'} pointing up — add poses with "
                 "those axes up")
         bias, matrix, scale, angles = fit.bias, fit.matrix, fit.scale, fit.angles
-        sigma = fit.sigma if settings.use == "samples" else fit.sigma
+        sigma = fit.sigma
         cost = fit.cost
     _sanity(bias, scale, angles, settings)
     cal_samples = (samples - bias) @ matrix.T

@@ -46,8 +46,10 @@ def calibrate_cmd(
         help="Heading of the sensor x axis, deg clockwise from north: also removes the "
         "horizontal Earth rate Ω·cos B (right only if no pose was turned about the "
         "vertical, e.g. a single still recording).")] = None,
-    use: Annotated[str, typer.Option(help="multi: fit all still samples, or one mean per "
-                                     "pose (samples|means).")] = "samples",
+    use: Annotated[str, typer.Option(
+        help="multi: fit pose means weighted by their sample counts (means: unbiased), or "
+        "every still sample (samples: the thesis' form, biased by the noise by ≈ σ²/g).")]
+    = "means",
     start: Annotated[str, typer.Option(help="multi start values: auto, six, nominal.")] = "auto",
     window: Annotated[float, typer.Option(help="Still detector window, s.")] = 1.0,
     init: Annotated[float, typer.Option(help="Initial still period, s, that sets the detector "

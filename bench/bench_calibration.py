@@ -1,0 +1,210 @@
+"""Calibration benchmark: accuracy against truth and the Cramér–Rao bound, the thesis'
+observations on samples per pose, the imu_tk and Ferraris reference results, and speed.
+
+    python bench/bench_calibration.py [--trials 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from imucal.algo import multi_position as mp
+from imucal.algo import six_position as sp
+from imucal.algo import static_intervals as si
+from imucal.algo.gyro_calibration import fit_gyro_rotations
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+G = 9.81
+SIGMA = 400e-6 * 9.80665 * math.sqrt(2 * 1.11 * 44.0)  # datasheet density through DLPF 3
+TRUE = (np.array([0.30, -0.25, 0.55]), np.array([1.021, 0.984, 1.012]),
+        np.array([0.0080, -0.0060, 0.0090]))
+NAMES = ["b_x m/s²", "b_y m/s²", "b_z m/s²", "s_x", "s_y", "s_z", "α_yz rad", "α_zy rad",
+         "α_zx rad"]
+
+
+def poses(n: int, rng) -> np.ndarray:
+    u = rng.normal(size=(n, 3))
+    return u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+def trial(rng, n_poses: int, spp: int, rw: float = 0.0, rate: float = 100.0,
+          use: str = "means"):
+    b, s, a = TRUE
+    ups = poses(n_poses, rng)
+    f = np.repeat(ups * G, spp, axis=0)
+    x = f @ mp.forward_matrix(s, a).T + b + rng.normal(0, SIGMA, f.shape)
+    drift = np.zeros(3)
+    if rw > 0:  # bias random walk over the whole session (m/s³/√Hz)
+        walk = np.cumsum(rng.normal(0, rw / math.sqrt(rate), f.shape), axis=0)
+        drift = walk.mean(axis=0)
+        x += walk
+    fit = mp.fit_poses(list(x.reshape(n_poses, spp, 3)), G) if use == "means" else mp.fit(x, G)
+    est = np.concatenate([fit.bias, fit.scale, fit.angles])
+    truth = np.concatenate([b + drift, s, a])
+    return est - truth, fit, f
+
+
+def monte_carlo(trials: int, use: str) -> None:
+    rng = np.random.default_rng(1)
+    errs, times = [], []
+    crbs = []
+    for _ in range(trials):
+        t0 = time.perf_counter()
+        e, fit, f = trial(rng, 26, 4000, use=use)
+        times.append(time.perf_counter() - t0)
+        errs.append(e)
+        crbs.append(np.diag(mp.cramer_rao(*TRUE, f, SIGMA)))
+    rmse = np.sqrt(np.mean(np.square(errs), axis=0))
+    crb = np.sqrt(np.mean(crbs, axis=0))
+    print(f"\nMonte-Carlo ({use}): {trials} trials, 26 random poses × 4000 samples, white noise "
+          f"σ = {SIGMA * 1e3:.1f} mm/s² per axis (datasheet density, DLPF 3)")
+    print(f"{'parameter':10s} {'truth':>10s} {'last est.':>12s} {'RMSE':>10s} {'CRB':>10s} "
+          f"{'RMSE/CRB':>9s}")
+    truth = np.concatenate(TRUE)
+    last = truth + errs[-1]
+    for i, name in enumerate(NAMES):
+        print(f"{name:10s} {truth[i]:10.5f} {last[i]:12.6f} {rmse[i]:10.3e} {crb[i]:10.3e} "
+              f"{rmse[i] / crb[i]:9.3f}")
+    print(f"mean RMSE/CRB {np.mean(rmse / crb):.3f} (target within 10 % of the bound); "
+          f"fit time {np.median(times) * 1e3:.0f} ms per 104 000-sample fit")
+
+
+def samples_per_pose() -> None:
+    print("\nRMSE against samples per pose (26 poses, 40 trials each): white noise only, "
+          "with a bias random walk of 1e-4 m/s³/√Hz at 100 Hz (the simulator's default), and the "
+          "thesis' per-sample fit (white noise)")
+    print(f"{'N/pose':>7s} {'bias RMSE':>11s} {'×√N':>8s} {'scale RMSE':>11s} | "
+          f"{'bias RMSE (RW)':>14s} {'scale RMSE (RW)':>15s} {'scale (samples)':>14s}")
+    rng = np.random.default_rng(2)
+    for n in (250, 500, 1000, 2000, 4000, 7000, 10000, 20000):
+        w = np.array([trial(rng, 26, n)[0] for _ in range(40)])
+        r = np.array([trial(rng, 26, n, rw=1e-4)[0] for _ in range(40)])
+        ps = np.array([trial(rng, 26, n, use="samples")[0] for _ in range(20)])
+        sp_ = np.sqrt(np.mean(ps[:, 3:6] ** 2))
+        bw = np.sqrt(np.mean(w[:, :3] ** 2))
+        sw = np.sqrt(np.mean(w[:, 3:6] ** 2))
+        br = np.sqrt(np.mean(r[:, :3] ** 2))
+        sr = np.sqrt(np.mean(r[:, 3:6] ** 2))
+        print(f"{n:7d} {bw:11.2e} {bw * math.sqrt(n):8.4f} {sw:11.2e} | {br:14.2e} {sr:15.2e}"
+          f" {sp_:14.2e}")
+
+
+def imu_tk() -> None:
+    d = SHARED / "imu_tk_xsens"
+    if not d.exists():
+        print("\nimu_tk data not found; skipped")
+        return
+    acc = np.loadtxt(d / "xsens_acc.mat")
+    gyr = np.loadtxt(d / "xsens_gyro.mat")
+    t, x, g = acc[:, 0], acc[:, 1:], gyr[:, 1:]
+    vn = si.variance_norm(x, 101)
+    base = si.initial_variance_norm(x, 5000)
+    rows = []
+    for k in range(2, 11):
+        ivs = [iv for iv in si.detect(vn, k * base, 101) if iv.end - iv.start >= 100]
+        f100 = mp.fit(np.concatenate([x[iv.start:iv.start + 100] for iv in ivs]), 9.81744)
+        fall = mp.fit(np.concatenate([x[iv.start:iv.end] for iv in ivs]), 9.81744)
+        rows.append((k, ivs, f100, fall))
+    k, ivs, fit, _ = min(rows, key=lambda r: r[2].cost)
+    u = mp.upper_factor(fit.matrix.T @ fit.matrix)
+    print("\nimu_tk xsens data, imu_tk's settings (summed cost, first 100 samples per interval):")
+    print(f"  multiplier {k}, {len(ivs)} intervals, cost ½Σr² = {fit.cost:.7f}, bias "
+          f"{np.round(fit.bias, 2).tolist()} counts, inverse scales "
+          f"{np.round(1 / np.diag(u), 1).tolist()} counts per m/s²")
+    print("  reference: multiplier 6, 38 intervals, 0.1201312, [33124.18, 33275.18, 32364.42], "
+          "≈ 414.5 / 412.0 / 414.6")
+    cal = (x - fit.bias) @ u.T
+    norms = [np.linalg.norm(cal[iv.start:iv.end].mean(0)) for iv in ivs]
+    print(f"  static norm σ across poses after calibration: {np.std(norms):.2e} m/s² "
+          "(reference ≈ 1.1e-3)")
+    gb = g[:5001].mean(axis=0)
+    ups = np.array([cal[iv.start:iv.end + 1].mean(0) for iv in ivs])
+    ups /= np.linalg.norm(ups, axis=1, keepdims=True)
+    trans = [(int(np.searchsorted(t, t[a.end])), int(np.searchsorted(t, t[b.start])) - 1)
+             for a, b in zip(ivs[:-1], ivs[1:], strict=True)]
+    gf = fit_gyro_rotations(g / 6258.0, t, gb / 6258.0, trans, ups[:-1], ups[1:])
+    print(f"  gyro bias {np.round(gb, 2).tolist()} counts (reference [32777.14, 32459.81, "
+          f"32511.84]); inverse scales {np.round(1 / np.diag(gf.matrix / 6258.0)).tolist()} "
+          "(reference ≈ 4778 / 4764 / 4774)")
+    # imucal's defaults: every still sample, multiplier by the lowest residual per sample
+    k2, ivs2, _, fall = min(rows, key=lambda r: r[3].residual_rms)
+    u2 = mp.upper_factor(fall.matrix.T @ fall.matrix)
+    cal2 = (x - fall.bias) @ u2.T
+    norms2 = [np.linalg.norm(cal2[iv.start:iv.end].mean(0)) for iv in ivs2]
+    print(f"  imucal's defaults (all still samples, per-sample residual): multiplier {k2}, "
+          f"{len(ivs2)} intervals, {fall.samples} samples, residual RMS "
+          f"{fall.residual_rms:.4f} m/s² (imu_tk's choice: "
+          f"{math.sqrt(2 * fit.cost / fit.samples):.4f}), bias {np.round(fall.bias, 2).tolist()}, "
+          f"inverse scales {np.round(1 / np.diag(u2), 1).tolist()}, bias 1σ "
+          f"{np.round(fall.sigma[:3], 3).tolist()} counts, static norm σ {np.std(norms2):.2e}")
+
+
+def ferraris() -> None:
+    d = SHARED / "madlab_ferraris"
+    if not d.exists():
+        return
+    import pandas as pd
+
+    df = pd.read_csv(d / "example_ferraris_session.csv")
+    regions = json.loads((d / "example_ferraris_session_list.json").read_text())
+    acc = df[["acc_x", "acc_y", "acc_z"]].to_numpy()
+    gyr = df[["gyr_x", "gyr_y", "gyr_z"]].to_numpy()
+    names = {"x_p": "x up", "x_a": "x down", "y_p": "y up", "y_a": "y down", "z_p": "z up",
+             "z_a": "z down"}
+    means = {names[k]: acc[v["start"]:v["end"]].mean(0) for k, v in regions.items() if k in names}
+    r = sp.six_position(means, 9.81)
+    static = np.concatenate([gyr[regions[k]["start"]:regions[k]["end"]] for k in names])
+    norms = [np.linalg.norm(((acc[regions[k]["start"]:regions[k]["end"]] - r.bias) @ r.matrix.T)
+                            .mean(0)) for k in names]
+    print("\nFerraris example session (MaD Lab), six-position on the annotated poses:")
+    print(f"  bias {np.round(r.bias, 3).tolist()} m/s² (reference [0.537, -0.616, 0.399]); scales "
+          f"{np.round(r.scale, 4).tolist()} (reference [0.9968, 1.0024, 1.0234]); gyro bias "
+          f"{np.round(static.mean(0), 3).tolist()} deg/s (reference [-0.600, -0.370, 0.059]); "
+          f"static norms {min(norms):.4f}–{max(norms):.4f} m/s² (reference 9.8095–9.8106)")
+
+
+def speed() -> None:
+    import tempfile
+
+    from imucal.analysis.calibrate import CalibrationSettings, calibrate
+    from imucal.io.load import load_imu
+    from imucal.io.simulator import SimSettings, simulate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "m.mcap"
+        simulate(SimSettings(scenario="multi-position", seed=1, poses=26,
+                             samples_per_pose=4000)).write(p)
+        d = load_imu(p)
+        calibrate(d)  # warm up (numba cache)
+        t0 = time.perf_counter()
+        r = calibrate(d, CalibrationSettings(latitude=50.45))
+        t_ann = time.perf_counter() - t0
+        d.poses = []
+        t0 = time.perf_counter()
+        r2 = calibrate(d, CalibrationSettings(latitude=50.45))
+        t_det = time.perf_counter() - t0
+    print(f"\nspeed: 26 poses × 4000 samples ({d.n:,} samples in the session): calibrate with "
+          f"annotations {t_ann:.2f} s, with detection over 9 multipliers {t_det:.2f} s "
+          f"({len(r.intervals)} / {len(r2.intervals)} poses)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", type=int, default=200)
+    a = ap.parse_args()
+    monte_carlo(a.trials, "means")
+    monte_carlo(max(a.trials // 4, 10), "samples")
+    samples_per_pose()
+    imu_tk()
+    ferraris()
+    speed()
+
+
+if __name__ == "__main__":
+    main()
