@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _measure import reset_peak, rss_kib  # noqa: E402
 
 WORK = Path(__file__).resolve().parent / "_work"
 
@@ -90,33 +92,17 @@ def run(p, pq):
 def child(kind: str, path: str, parquet: str, repeat: int) -> None:
     ns: dict = {}
     exec(CHILD[kind], ns)
-    base = _rss_kib("VmRSS")
-    _reset_peak()
+    base = rss_kib("VmRSS")
+    reset_peak()
     times = []
     n = 0
     for _ in range(repeat):
         t0 = time.perf_counter()
         n = ns["run"](path, parquet)
         times.append(time.perf_counter() - t0)
-    peak = _rss_kib("VmHWM")
+    peak = rss_kib("VmHWM")
     print(json.dumps({"n": n, "best_s": min(times), "median_s": float(np.median(times)),
                       "peak_extra_bytes": (peak - base) * 1024}))
-
-
-def _rss_kib(field: str) -> int:
-    """VmRSS / VmHWM of this process, KiB (ru_maxrss would carry the parent's peak over exec)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1])
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-
-
-def _reset_peak() -> None:
-    """Reset VmHWM to the current RSS (Linux ≥ 4.0: write 5 to /proc/self/clear_refs)."""
-    try:
-        Path("/proc/self/clear_refs").write_text("5")
-    except OSError:
-        pass
 
 
 def measure(kind: str, path: Path, parquet: Path, repeat: int) -> dict:

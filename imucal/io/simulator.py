@@ -245,12 +245,33 @@ class Simulation:
             "true_rate_hz": self.true_rate,
             "temp_ref_c": s.temp_ref_c,
             "noise": asdict(s.noise),
+            "noise_effective": self.effective_noise(),
             "dlpf_cfg": s.dlpf_cfg,
             "frames": "omega on /imucal/truth is relative to the world (ENU) frame; the gyro "
                       "also senses the Earth's rotation earth_rate_enu",
         }
         d.update(self.errors.to_dict())
         return d
+
+    def effective_noise(self) -> dict:
+        """White-noise densities as the output samples carry them (units/√Hz): the DLPF is not a
+        perfect anti-alias filter, so decimation folds its skirt into the band,
+        N_eff² = N²·(1000/f_internal)·Σₖ|H(k·f_out)|² (as on the real chip)."""
+        s = self.settings
+        out = {}
+        for name, sos, density in (("accel", self.sos_a, s.noise.accel_noise_density),
+                                   ("gyro", self.sos_g, s.noise.gyro_noise_density)):
+            f_out = INTERNAL_RATE_HZ / self.step
+            k = np.arange(-(self.step // 2) - 1, self.step // 2 + 2)
+            f = np.abs(k) * f_out
+            f = f[f < INTERNAL_RATE_HZ / 2]
+            _, h = signal.sosfreqz(sos, worN=f, fs=INTERNAL_RATE_HZ)
+            gain = float(np.sum(np.abs(h) ** 2))
+            if self.step == 1:
+                gain = 1.0
+            out[f"{name}_noise_density"] = density * math.sqrt(
+                gain * INTERNAL_RATE_HZ / self.internal_rate)
+        return out
 
     # ---------------------------------------------------------------- generation
     def temperature(self, t: np.ndarray) -> np.ndarray:

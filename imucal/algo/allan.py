@@ -1,0 +1,179 @@
+"""Overlapping Allan deviation of rate data (gyro rad/s, accelerometer m/s²), with confidence
+intervals from equivalent degrees of freedom.
+
+Same definition as allantools' ``oadev(data_type='freq')`` (NIST SP 1065 eq. 11): with the
+"phase" x = [0, cumsum(y − ȳ)·τ₀], σ²(mτ₀) = Σᵢ (x[i+2m] − 2x[i+m] + x[i])² / (2 (N−2m) m²τ₀²)
+over the N+1 phase points. Data with gaps are split into contiguous segments; each contributes
+its own terms and counts, so a gap neither poisons the result nor joins unrelated samples.
+
+``oadev_sums`` is the compiled kernel (one pass per τ, no temporaries, τ values in parallel);
+``oadev_reference`` is the plain numpy version kept equal to it by a test.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+try:
+    from numba import njit, prange
+except ImportError:  # pragma: no cover
+    prange = range
+
+    def njit(*args, **kwargs):
+        def wrap(f):
+            return f
+        return wrap if not args or not callable(args[0]) else args[0]
+
+
+@njit(cache=True, parallel=True, nogil=True)
+def _sums(phase, ms):
+    """Σ (x[i+2m] − 2x[i+m] + x[i])² for each m (phase N×d); returns len(ms)×d."""
+    n, d = phase.shape
+    out = np.zeros((ms.shape[0], d))
+    for j in prange(ms.shape[0]):
+        m = ms[j]
+        for c in range(d):
+            acc = 0.0
+            for i in range(n - 2 * m):
+                v = phase[i + 2 * m, c] - 2.0 * phase[i + m, c] + phase[i, c]
+                acc += v * v
+            out[j, c] = acc
+    return out
+
+
+def to_phase(y: np.ndarray, rate: float) -> np.ndarray:
+    """[0, cumsum(y − mean)·τ₀] per column (allantools' frequency2phase)."""
+    y = np.asarray(y, dtype=np.float64)
+    if y.ndim == 1:
+        y = y[:, None]
+    phase = np.empty((len(y) + 1, y.shape[1]))
+    phase[0] = 0.0
+    body = phase[1:]
+    body[:] = y  # in place from here: no temporary as large as the input
+    body -= y.mean(axis=0)
+    np.cumsum(body, axis=0, out=body)
+    body *= 1.0 / rate
+    return phase
+
+
+def oadev_sums(y: np.ndarray, rate: float, ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Σv² per m and column, term count per m) for one contiguous segment of rate data."""
+    phase = to_phase(y, rate)
+    ms = np.asarray(ms, dtype=np.int64)
+    counts = np.maximum(len(phase) - 2 * ms, 0)
+    ok = counts > 0
+    sums = np.zeros((len(ms), phase.shape[1]))
+    if ok.any():
+        sums[ok] = _sums(phase, ms[ok])
+    return sums, counts
+
+
+def oadev_reference(y: np.ndarray, rate: float, ms: np.ndarray) -> np.ndarray:
+    """Plain numpy overlapping ADEV for one segment (one column), as allantools computes it."""
+    x = to_phase(y, rate)[:, 0]
+    out = []
+    for m in ms:
+        m = int(m)
+        v = x[2 * m:] - 2 * x[m:-m] + x[: -2 * m]
+        out.append(math.sqrt(np.sum(v * v) / (2.0 * len(v))) / m * rate)
+    return np.array(out)
+
+
+def tau_grid(n: int, rate: float, spacing: str = "octave", per_decade: int = 10,
+             stop_ratio: int = 4) -> np.ndarray:
+    """Averaging factors m: octave (1, 2, 4, …) or log-spaced (``per_decade`` per decade),
+    up to N / stop_ratio."""
+    m_max = max(1, n // stop_ratio)
+    if spacing == "octave":
+        ms = 2 ** np.arange(int(math.floor(math.log2(m_max))) + 1)
+    elif spacing == "log":
+        k = int(math.ceil(per_decade * math.log10(m_max))) + 1
+        ms = np.unique(np.round(np.logspace(0, math.log10(m_max), max(k, 2))).astype(np.int64))
+    else:
+        raise ValueError("spacing must be octave or log")
+    return ms.astype(np.int64)
+
+
+@dataclass
+class AllanResult:
+    tau: np.ndarray
+    """s, T."""
+    adev: np.ndarray
+    """T×d."""
+    n_terms: np.ndarray
+    """Terms summed at each τ (over all segments)."""
+    edf: np.ndarray
+    """T×d equivalent degrees of freedom."""
+    ci_low: np.ndarray
+    ci_high: np.ndarray
+    """T×d bounds of the 68.3 % confidence interval."""
+
+
+def oadev(segments: list[np.ndarray], rate: float, ms: np.ndarray) -> AllanResult:
+    """Overlapping ADEV over contiguous ``segments`` (each N_k×d rate data)."""
+    d = segments[0].shape[1] if segments[0].ndim == 2 else 1
+    total = np.zeros((len(ms), d))
+    count = np.zeros(len(ms))
+    for seg in segments:
+        s, c = oadev_sums(seg, rate, ms)
+        total += s
+        count += c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        adev = np.sqrt(total / (2.0 * count[:, None])) / ms[:, None] * rate
+    keep = count > 1
+    ms, adev, count = ms[keep], adev[keep], count[keep]
+    n_total = sum(len(s) for s in segments)
+    tau = ms / rate
+    alpha = noise_alpha(tau, adev)
+    edf = np.stack([edf_simple(n_total, ms, alpha[:, c]) for c in range(d)], axis=1)
+    lo, hi = confidence_interval(adev, edf)
+    return AllanResult(tau, adev, count, edf, lo, hi)
+
+
+def noise_alpha(tau: np.ndarray, adev: np.ndarray) -> np.ndarray:
+    """Dominant FM noise exponent α at each τ from the local log-log slope μ of the ADEV
+    (smoothed over neighbouring τ): μ = −½ → α = 0 (white noise), 0 → −1 (flicker, bias
+    instability), +½ → −2 (random walk). Steeper slopes (quantisation) are taken as white noise,
+    whose degrees of freedom are the conservative choice there; noisy long-τ slopes cannot
+    claim the large EDF of phase noise."""
+    lt = np.log(tau)
+    la = np.log(np.maximum(adev, 1e-300))
+    if len(tau) < 2:
+        return np.zeros_like(adev, dtype=int)
+    mu = np.gradient(la, lt, axis=0)
+    if len(tau) >= 5:
+        kernel = np.ones(3) / 3
+        mu = np.apply_along_axis(lambda v: np.convolve(np.pad(v, 1, mode="edge"), kernel,
+                                                       mode="valid"), 0, mu)
+    return np.clip(np.rint(-2.0 * mu - 1.0), -2, 0).astype(int)
+
+
+def edf_simple(n: int, m: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """Equivalent degrees of freedom of the overlapping ADEV (NIST SP 1065, table 5)."""
+    n = float(n)
+    m = np.asarray(m, float)
+    out = np.empty(len(m))
+    for i, (mi, a) in enumerate(zip(m, alpha, strict=True)):
+        if a == 2:
+            e = (n + 1) * (n - 2 * mi) / (2 * (n - mi))
+        elif a == 1:
+            e = math.exp(math.sqrt(math.log((n - 1) / (2 * mi)) * math.log((2 * mi + 1) * (n - 1) / 4)))
+        elif a == 0:
+            e = (3 * (n - 1) / (2 * mi) - 2 * (n - 2) / n) * (4 * mi**2 / (4 * mi**2 + 5))
+        elif a == -1:
+            e = 2 * (n - 2) / (2.3 * n - 4.9) if mi == 1 else 5 * n**2 / (4 * mi * (n + 3 * mi))
+        else:
+            e = (n - 2) / (mi * (n - 3) ** 2) * ((n - 1) ** 2 - 3 * mi * (n - 1) + 4 * mi**2)
+        out[i] = max(e, 1.0)
+    return out
+
+
+def confidence_interval(dev: np.ndarray, edf: np.ndarray, ci: float = 0.683):
+    """χ² confidence interval of a deviation with ``edf`` degrees of freedom."""
+    lo_q = stats.chi2.ppf(0.5 + ci / 2, edf)
+    hi_q = stats.chi2.ppf(0.5 - ci / 2, edf)
+    return dev * np.sqrt(edf / lo_q), dev * np.sqrt(edf / hi_q)

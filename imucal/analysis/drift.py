@@ -1,0 +1,235 @@
+"""`imucal drift` as a library call: the thesis' clipped drift statistics and the Allan-deviation
+noise characterisation, per axis, for a still recording (SI units, sensor frame)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from imucal import mpu6050
+from imucal.algo import allan
+from imucal.algo.clipped_stats import ClipSettings, clipped_window_means
+from imucal.algo.noise_model import NoiseFit, fit_noise
+from imucal.algo.static_intervals import variance_norm
+from imucal.errors import ImucalError
+from imucal.io.imu_data import ImuData
+
+SENSORS = ("accel", "gyro")
+UNITS = {"accel": ("m/s²", "m/s²/√Hz", "m/s³/√Hz"), "gyro": ("rad/s", "rad/s/√Hz", "rad/s²/√Hz")}
+
+
+@dataclass
+class DriftSettings:
+    """Window C (samples), clip half-width k (σ), basic value; τ spacing for the Allan curve."""
+
+    clip: ClipSettings = field(default_factory=ClipSettings)
+    tau_spacing: str = "octave"
+    per_decade: int = 10
+    max_series_points: int = 2000
+
+
+DEFAULT_DRIFT = DriftSettings()
+
+
+@dataclass
+class SensorDrift:
+    mean: np.ndarray
+    std: np.ndarray
+    clipped_mean: np.ndarray
+    clipped_sigma: np.ndarray
+    series_t: np.ndarray
+    series: np.ndarray
+    trend_per_hour: np.ndarray
+    temp_slope: np.ndarray | None
+    temp_r2: np.ndarray | None
+    allan: allan.AllanResult
+    fits: list[NoiseFit]
+
+    def term(self, name: str) -> list[float | None]:
+        return [f.terms[name].value for f in self.fits]
+
+    def ranges(self, name: str) -> list:
+        return [f.terms[name].tau_range for f in self.fits]
+
+
+@dataclass
+class DriftResult:
+    sensors: dict[str, SensorDrift]
+    samples: int
+    duration_s: float
+    rate_hz: float
+    dropped: int
+    segments: int
+    dlpf_cfg: int | None
+    temperature: dict | None
+    warnings: list[str]
+    settings: DriftSettings
+    source: str
+
+    def kalibr(self) -> dict:
+        """Kalibr's IMU noise values: the worst axis of each sensor (continuous time)."""
+        out = {}
+        for name, key in (("accel", "accelerometer"), ("gyro", "gyroscope")):
+            s = self.sensors[name]
+            nd = [v for v in s.term("white") if v is not None]
+            rw = [v for v in s.term("random_walk") if v is not None]
+            out[f"{key}_noise_density"] = max(nd) if nd else None
+            out[f"{key}_random_walk"] = max(rw) if rw else None
+        out["update_rate"] = self.rate_hz
+        return out
+
+    def to_json(self) -> dict:
+        out: dict = {}
+        for name, s in self.sensors.items():
+            u, ud, ur = UNITS[name]
+            nd = s.term("white")
+            rw = s.term("random_walk")
+            out[name] = {
+                "units": {"mean": u, "noise_density": ud, "random_walk": ur,
+                          "bias_instability": u},
+                "mean": s.mean.tolist(),
+                "std": s.std.tolist(),
+                "clipped_mean": s.clipped_mean.tolist(),
+                "clipped_mean_sigma": s.clipped_sigma.tolist(),
+                "noise_density": nd,
+                "random_walk": rw,
+                "bias_instability": s.term("bias_instability"),
+                "quantization": s.term("quantization"),
+                "tau_ranges_s": {k: s.ranges(k) for k in
+                                 ("white", "random_walk", "bias_instability", "quantization")},
+                "discrete": {
+                    "noise_sigma_per_sample": [None if v is None else v * math.sqrt(self.rate_hz)
+                                               for v in nd],
+                    "random_walk_sigma_per_sample": [None if v is None else
+                                                     v / math.sqrt(self.rate_hz) for v in rw],
+                },
+                "drift_trend_per_hour": s.trend_per_hour.tolist(),
+                "temperature_slope_per_c": None if s.temp_slope is None else s.temp_slope.tolist(),
+                "temperature_fit_r2": None if s.temp_r2 is None else s.temp_r2.tolist(),
+                "window_estimates": {"t_s": s.series_t.tolist(), "values": s.series.tolist()},
+                "allan": {
+                    "tau_s": s.allan.tau.tolist(),
+                    "adev": s.allan.adev.tolist(),
+                    "ci_low": s.allan.ci_low.tolist(),
+                    "ci_high": s.allan.ci_high.tolist(),
+                    "edf": s.allan.edf.tolist(),
+                },
+            }
+        c = self.settings.clip
+        out.update(
+            samples=self.samples, duration_s=self.duration_s, rate_hz=self.rate_hz,
+            dropped=self.dropped, segments=self.segments, dlpf_cfg=self.dlpf_cfg,
+            temperature_c=self.temperature, warnings=self.warnings, source=self.source,
+            settings={"window": c.window, "k": c.k, "basic": c.basic,
+                      "tau_spacing": self.settings.tau_spacing},
+            kalibr=self.kalibr(),
+        )
+        return out
+
+
+def _series(data: ImuData, x: np.ndarray, clip: ClipSettings):
+    """Window estimates and their centre times, window by window inside each segment."""
+    ts, vs, temps = [], [], []
+    c = clip.window
+    for seg in data.segments():
+        n = (seg.stop - seg.start) // c
+        if n == 0:
+            continue
+        est = clipped_window_means(x[seg], clip)
+        tt = data.t[seg][: n * c].reshape(n, c).mean(axis=1)
+        ts.append(tt)
+        vs.append(est)
+        if data.temp is not None:
+            temps.append(data.temp[seg][: n * c].reshape(n, c).mean(axis=1))
+    if not ts:
+        return np.zeros(0), np.zeros((0, 3)), None
+    return np.concatenate(ts), np.concatenate(vs), (np.concatenate(temps) if temps else None)
+
+
+def _linfit(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Slope and R² of y (M×3) against x (M)."""
+    xm = x - x.mean()
+    sxx = xm @ xm
+    if sxx <= 0:
+        return np.zeros(y.shape[1]), np.zeros(y.shape[1])
+    ym = y - y.mean(axis=0)
+    slope = xm @ ym / sxx
+    ss_res = np.sum((ym - np.outer(xm, slope)) ** 2, axis=0)
+    ss_tot = np.sum(ym**2, axis=0)
+    r2 = np.where(ss_tot > 0, 1 - ss_res / np.where(ss_tot > 0, ss_tot, 1), 0.0)
+    return slope, r2
+
+
+def _decimate(t: np.ndarray, v: np.ndarray, n: int):
+    if len(t) <= n:
+        return t, v
+    k = int(math.ceil(len(t) / n))
+    m = len(t) // k
+    return (t[: m * k].reshape(m, k).mean(axis=1),
+            v[: m * k].reshape(m, k, -1).mean(axis=1))
+
+
+def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult:
+    """Drift statistics and noise parameters of a still recording."""
+    clip = settings.clip
+    if clip.window < 2:
+        raise ImucalError("--window must be at least 2 samples")
+    if clip.k <= 0:
+        raise ImucalError("--clip must be positive")
+    segs = data.segments()
+    if data.n < 10 * clip.window:
+        raise ImucalError(f"{data.name}: {data.n} samples is too short for drift statistics; "
+                          f"record at least {10 * clip.window} samples (10 windows)")
+    warnings: list[str] = []
+    # still? the accelerometer variance over 1 s windows should stay near its floor
+    w = max(11, int(round(data.rate_hz)) | 1)
+    vn = variance_norm(data.accel, w)
+    finite = vn[np.isfinite(vn)]
+    if finite.size and np.max(finite) > 100 * np.median(finite):
+        i = int(np.nanargmax(vn))
+        warnings.append(f"the sensor moved (e.g. at t = {data.t[i]:.1f} s): drift and noise "
+                        "figures assume a still recording")
+    temperature = None
+    if data.temp is not None:
+        trange = float(np.ptp(data.temp))
+        temperature = {"min": float(data.temp.min()), "max": float(data.temp.max()),
+                       "mean": float(data.temp.mean())}
+        if trange > 1.0:
+            warnings.append(f"temperature varied by {trange:.1f} °C during the recording: biases "
+                            "follow it (see the per-°C slopes); let the sensor warm up for a "
+                            "steady measurement")
+    tau_min = 0.0
+    dlpf = data.config.dlpf_cfg if data.config else None
+    if dlpf in mpu6050.DLPF_TABLE:
+        tau_min = 1.0 / min(mpu6050.DLPF_TABLE[dlpf][0], mpu6050.DLPF_TABLE[dlpf][2])
+    sensors = {}
+    for name in SENSORS:
+        x = data.accel if name == "accel" else data.gyro
+        t_w, est, temp_w = _series(data, x, clip)
+        if len(est) == 0:
+            raise ImucalError("no gap-free stretch holds a whole window; lower --window")
+        hours = t_w / 3600.0
+        trend, _ = _linfit(hours, est) if len(est) > 2 else (np.zeros(3), None)
+        tslope = tr2 = None
+        if temp_w is not None and np.ptp(temp_w) > 0.5:
+            tslope, tr2 = _linfit(temp_w, est)
+        seg_data = [x[s] for s in segs if s.stop - s.start > 2]
+        n_long = max(s.stop - s.start for s in segs)
+        grid = allan.tau_grid(n_long, data.rate_hz, settings.tau_spacing, settings.per_decade)
+        result = allan.oadev(seg_data, data.rate_hz, grid)
+        fit_res = result if settings.tau_spacing == "log" else allan.oadev(
+            seg_data, data.rate_hz, allan.tau_grid(n_long, data.rate_hz, "log", 10))
+        fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], tau_min)
+                for c in range(3)]
+        st, sv = _decimate(t_w, est, settings.max_series_points)
+        sensors[name] = SensorDrift(
+            mean=x.mean(axis=0), std=x.std(axis=0), clipped_mean=est.mean(axis=0),
+            clipped_sigma=est.std(axis=0, ddof=1) / math.sqrt(len(est)) if len(est) > 1
+            else np.zeros(3),
+            series_t=st, series=sv, trend_per_hour=trend, temp_slope=tslope, temp_r2=tr2,
+            allan=result, fits=fits,
+        )
+    return DriftResult(sensors, data.n, data.duration_s, data.rate_hz, data.dropped, len(segs),
+                       dlpf, temperature, warnings, settings, data.name)

@@ -1,0 +1,121 @@
+"""`imucal drift`: drift statistics and noise parameters of a still recording."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from imucal.commands.common import (
+    AccelRange,
+    AccelUnit,
+    CalibrationPath,
+    GyroRange,
+    GyroUnit,
+    InputPath,
+    JsonFlag,
+    console,
+    load_input,
+    print_json,
+    warn,
+)
+from imucal.errors import ImucalError
+
+
+def drift_cmd(
+    session: InputPath,
+    calibration: CalibrationPath = None,
+    window: Annotated[int, typer.Option(help="C: samples per window of the clipped drift "
+                                        "estimate (thesis: 100).")] = 100,
+    clip: Annotated[float, typer.Option(help="k: clip each window's samples to basic ± k·σ.")]
+    = 1.0,
+    basic: Annotated[str, typer.Option(help="The value clipping centres on: mean (the window's "
+                                       "mean), median, or running (the previous window's "
+                                       "estimate).")] = "mean",
+    tau: Annotated[str, typer.Option(help="Allan τ spacing: octave (1, 2, 4, … samples) or log "
+                                     "(10 per decade).")] = "octave",
+    kalibr: Annotated[Path | None, typer.Option(
+        "--kalibr", help="Write Kalibr's imu.yaml (worst axis per sensor, update_rate).",
+        show_default=False)] = None,
+    json_out: JsonFlag = False,
+    accel_unit: AccelUnit = "mps2",
+    gyro_unit: GyroUnit = "rads",
+    accel_range: AccelRange = 2,
+    gyro_range: GyroRange = 250,
+) -> None:
+    """How much the gyro and accelerometer drift, and how noisy they are.
+
+    The drift estimate is the thesis' windowed mean with outlier clipping; the noise terms
+    (white-noise density, bias instability, random walk, quantisation) come from the
+    overlapping Allan deviation, with confidence intervals. Record the sensor still, after it
+    has warmed up; an hour or more shows the random walk."""
+    from imucal.algo.clipped_stats import BASIC_VALUES, ClipSettings
+    from imucal.analysis.drift import DriftSettings, drift
+    from imucal.io.kalibr import write_kalibr_yaml
+
+    if basic not in BASIC_VALUES:
+        raise ImucalError(f"--basic must be one of {', '.join(BASIC_VALUES)}")
+    if tau not in ("octave", "log"):
+        raise ImucalError("--tau must be octave or log")
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
+    result = drift(data, DriftSettings(clip=ClipSettings(window, clip, basic), tau_spacing=tau))
+    for w in result.warnings:
+        warn(w)
+    obj = result.to_json()
+    if kalibr is not None:
+        note = f"from {data.name}"
+        if result.dlpf_cfg is not None:
+            note += f"; DLPF_CFG {result.dlpf_cfg} (check its bandwidth against update_rate)"
+        write_kalibr_yaml(kalibr, result.kalibr(), note=note)
+    if json_out:
+        print_json(obj)
+        return
+    _print(result)
+    if kalibr is not None:
+        console.print(f"[green]wrote[/] {kalibr}")
+
+
+def _fmt(v, scale: float, fmt: str) -> str:
+    return "—" if v is None else fmt % (v * scale)
+
+
+def _print(r) -> None:
+    console.print(f"{r.source}: {r.samples:,} samples, {r.duration_s / 3600:.2f} h at "
+                  f"{r.rate_hz:.2f} Hz, {r.dropped} dropped in {r.segments} segment(s)")
+    rows = {
+        "gyro": [("mean (bias), deg/s", "mean", 180 / math.pi, "%.4f"),
+                 ("clipped mean, deg/s", "clipped_mean", 180 / math.pi, "%.4f"),
+                 ("drift trend, deg/s per h", "trend_per_hour", 180 / math.pi, "%.4f"),
+                 ("noise density, deg/s/√Hz", "white", 180 / math.pi, "%.5f"),
+                 ("bias instability, deg/h", "bias_instability", 180 / math.pi * 3600, "%.2f"),
+                 ("random walk, deg/s²/√Hz", "random_walk", 180 / math.pi, "%.2e")],
+        "accel": [("mean (bias), mg", "mean", 1e3 / 9.80665, "%.2f"),
+                  ("clipped mean, mg", "clipped_mean", 1e3 / 9.80665, "%.2f"),
+                  ("drift trend, mg per h", "trend_per_hour", 1e3 / 9.80665, "%.3f"),
+                  ("noise density, µg/√Hz", "white", 1e6 / 9.80665, "%.1f"),
+                  ("bias instability, µg", "bias_instability", 1e6 / 9.80665, "%.1f"),
+                  ("random walk, m/s³/√Hz", "random_walk", 1.0, "%.2e")],
+    }
+    for name in ("gyro", "accel"):
+        s = r.sensors[name]
+        t = Table(title="gyroscope" if name == "gyro" else "accelerometer", title_justify="left")
+        t.add_column("")
+        for ax in "xyz":
+            t.add_column(ax, justify="right")
+        for label, key, scale, fmt in rows[name]:
+            vals = s.term(key) if key in ("white", "bias_instability", "random_walk") \
+                else getattr(s, key).tolist()
+            t.add_row(label, *[_fmt(v, scale, fmt) for v in vals])
+        if s.temp_slope is not None:
+            t.add_row("per °C (R²)", *[f"{v * rows[name][0][2]:.4f} ({r2:.2f})"
+                                       for v, r2 in zip(s.temp_slope, s.temp_r2, strict=True)])
+        console.print(t)
+    console.print("  — : the curve has no region where that term dominates (e.g. no flat "
+                  "bias-instability floor, or the recording is too short for the random walk)")
+
+
+def register(app) -> None:
+    app.command("drift")(drift_cmd)

@@ -1,0 +1,171 @@
+"""Drift statistics and Allan deviation: allantools side by side, recovery of simulated noise
+parameters, no invented bias instability, clipping robustness, gaps, temperature, CLI."""
+
+import json
+import math
+
+import allantools
+import numpy as np
+import pytest
+from conftest import assert_one_line_error, run_cli
+
+from imucal.algo import allan
+from imucal.algo.clipped_stats import ClipSettings, clipped_mean, clipped_window_means
+from imucal.algo.noise_model import fit_noise
+from imucal.algo.sensor_model import NoiseSettings
+from imucal.analysis.drift import DriftSettings, drift
+from imucal.io.load import load_imu
+from imucal.io.simulator import SimSettings, simulate
+
+
+def test_identical_to_allantools():
+    rng = np.random.default_rng(0)
+    y = rng.normal(0, 1e-3, 200_000) + np.cumsum(rng.normal(0, 1e-6, 200_000)) + 0.37
+    taus, ad, _, ns = allantools.oadev(y, rate=100.0, data_type="freq", taus="octave")
+    ms = np.round(taus * 100.0).astype(np.int64)
+    r = allan.oadev([y[:, None]], 100.0, ms)
+    assert np.array_equal(r.tau, taus)
+    assert np.max(np.abs(r.adev[:, 0] / ad - 1)) < 1e-9
+    assert np.array_equal(r.n_terms, ns)
+    # log-spaced grid too
+    taus2, ad2, _, _ = allantools.oadev(y, rate=100.0, data_type="freq", taus="log10")
+    r2 = allan.oadev([y[:, None]], 100.0, np.round(taus2 * 100.0).astype(np.int64))
+    assert np.max(np.abs(r2.adev[:, 0] / ad2 - 1)) < 1e-9
+
+
+def test_fast_kernel_equals_reference():
+    y = np.random.default_rng(1).normal(size=(5000, 1))
+    ms = np.array([1, 2, 3, 7, 50, 1000])
+    s, c = allan.oadev_sums(y, 50.0, ms)
+    fast = np.sqrt(s[:, 0] / (2 * c)) / ms * 50.0
+    assert np.allclose(fast, allan.oadev_reference(y, 50.0, ms), rtol=1e-12)
+
+
+def test_confidence_interval_brackets_and_shrinks():
+    y = np.random.default_rng(2).normal(size=(100_000, 1))
+    r = allan.oadev([y], 100.0, allan.tau_grid(100_000, 100.0))
+    assert np.all(r.ci_low[:, 0] < r.adev[:, 0]) and np.all(r.adev[:, 0] < r.ci_high[:, 0])
+    width = (r.ci_high - r.ci_low)[:, 0] / r.adev[:, 0]
+    assert width[0] < 0.02 and width[-1] > 0.3  # long τ: few independent clusters
+
+
+@pytest.fixture(scope="module")
+def three_hours(tmp_path_factory):
+    noise = NoiseSettings(gyro_random_walk=1e-4, accel_random_walk=5e-4)
+    path = tmp_path_factory.mktemp("drift") / "still3h.mcap"
+    simulate(SimSettings(scenario="static", seed=4, duration_s=3 * 3600.0, rate_hz=100.0,
+                         noise=noise)).write(path)
+    return load_imu(path), noise
+
+
+def test_recovers_simulated_noise_parameters(three_hours):
+    data, noise = three_hours
+    eff = data.truth_params["noise_effective"]
+    r = drift(data)
+    for name, nd_true, rw_true in (("gyro", eff["gyro_noise_density"], noise.gyro_random_walk),
+                                   ("accel", eff["accel_noise_density"], noise.accel_random_walk)):
+        s = r.sensors[name]
+        nd = np.array(s.term("white"), float)
+        rw = np.array(s.term("random_walk"), float)
+        assert np.all(np.abs(nd / nd_true - 1) < 0.05), (name, nd / nd_true)
+        assert np.all(np.abs(rw / rw_true - 1) < 0.15), (name, rw / rw_true)
+        assert s.term("bias_instability") == [None, None, None]  # none simulated, none invented
+    k = r.kalibr()
+    assert k["gyroscope_noise_density"] == max(r.sensors["gyro"].term("white"))
+    assert math.isclose(k["update_rate"], data.rate_hz)
+
+
+def test_reports_bias_instability_when_there_is_a_floor():
+    """White noise plus a 1/f (flicker) process: a flat ADEV region; B = floor / 0.664."""
+    rng = np.random.default_rng(5)
+    n, rate = 2**21, 100.0
+    f = np.fft.rfftfreq(n, 1 / rate)
+    spec = rng.normal(size=f.size) + 1j * rng.normal(size=f.size)
+    spec[1:] /= np.sqrt(f[1:])
+    spec[0] = 0
+    flicker = np.fft.irfft(spec, n)
+    flicker *= 2e-5 / np.std(flicker[: n // 1000])  # scale so the floor sits well above white
+    y = rng.normal(0, 1e-4 * math.sqrt(rate), n) * 0.01 + flicker
+    r = allan.oadev([y[:, None]], rate, allan.tau_grid(n, rate, "log"))
+    fit = fit_noise(r.tau, r.adev[:, 0], r.edf[:, 0])
+    b = fit.terms["bias_instability"]
+    assert b.value is not None and b.tau_range[1] / b.tau_range[0] > 2.5
+    floor = np.median(r.adev[(r.tau > b.tau_range[0]) & (r.tau < b.tau_range[1]), 0])
+    assert b.value * 0.664 == pytest.approx(floor, rel=0.2)
+
+
+def test_clipped_mean_is_robust_to_spikes_and_bumps():
+    """One-sided spikes (knocks) and short bumps bias the plain mean; the thesis' clipped
+    windows take most of it out. (A bump filling a third of a window mostly passes: k·σ grows
+    with it — the estimator is meant for impulsive outliers.)"""
+    rng = np.random.default_rng(6)
+    bias = 0.0123
+    base = bias + rng.normal(0, 0.01, 100_000)
+    spiky = base.copy()
+    spiky[rng.choice(100_000, 300, replace=False)] += rng.uniform(0.5, 2.0, 300)
+    bumpy = base.copy()
+    for start in rng.choice(99_000, 60, replace=False):
+        bumpy[start:start + 5] += 0.2
+    for x, ratio in ((spiky, 0.2), (bumpy, 0.4)):
+        plain = abs(x.mean() - bias)
+        for basic in ("mean", "median", "running"):
+            est, _ = clipped_mean(x, ClipSettings(basic=basic))
+            assert abs(est - bias) < ratio * plain, (basic, abs(est - bias), plain)
+    clean, sigma = clipped_mean(base)
+    assert abs(clean - bias) < 4 * sigma
+    # the thesis' arithmetic: population σ, clip to ±kσ around the window mean
+    w = np.array([0.0, 0.0, 0.0, 10.0])
+    sd = w.std()
+    expect = np.clip(w, w.mean() - sd, w.mean() + sd).mean()
+    assert clipped_window_means(w, ClipSettings(window=4))[0] == pytest.approx(expect)
+
+
+def test_gaps_split_windows_and_allan(tmp_path):
+    path = tmp_path / "gaps.mcap"
+    simulate(SimSettings(scenario="static", seed=8, duration_s=600.0, gaps=5)).write(path)
+    d = load_imu(path)
+    assert d.dropped > 0
+    r = drift(d, DriftSettings(max_series_points=10**9))
+    expect = sum((s.stop - s.start) // 100 for s in d.segments())
+    assert len(r.sensors["gyro"].series) == expect and r.segments == len(d.segments())
+    # splitting at gaps gives the same curve as the gap-free stream would, within noise
+    whole = allan.oadev([d.gyro], d.rate_hz, allan.tau_grid(d.n, d.rate_hz))
+    split = r.sensors["gyro"].allan
+    k = min(len(whole.tau), len(split.tau), 8)
+    assert np.allclose(split.adev[:k], whole.adev[:k], rtol=0.05)
+
+
+def test_temperature_slope(tmp_path):
+    path = tmp_path / "warm.mcap"
+    simulate(SimSettings(scenario="static", seed=9, duration_s=3600.0, warmup_c=6.0,
+                         warmup_tau_s=900.0, noise=NoiseSettings(gyro_random_walk=0.0,
+                                                                 accel_random_walk=0.0))).write(path)
+    d = load_imu(path)
+    r = drift(d)
+    true = np.array(d.truth_params["gyro_tempco"])
+    est = r.sensors["gyro"].temp_slope
+    big = np.abs(true) > np.radians(0.03)
+    assert np.allclose(est[big], true[big], rtol=0.1)
+    assert any("temperature varied" in w for w in r.warnings)
+
+
+def test_drift_cli_contract(tmp_path, gappy_session):
+    yaml = tmp_path / "imu.yaml"
+    out = json.loads(run_cli("drift", gappy_session, "--json", "--kalibr", yaml).stdout)
+    for sensor in ("accel", "gyro"):
+        s = out[sensor]
+        for key in ("mean", "std", "clipped_mean", "noise_density", "random_walk",
+                    "bias_instability"):
+            assert len(s[key]) == 3, key
+        assert len(s["allan"]["tau_s"]) == len(s["allan"]["adev"]) > 5
+        assert all(len(row) == 3 for row in s["allan"]["adev"])
+    assert out["dlpf_cfg"] == 3 and out["dropped"] > 0
+    values = dict(line.split(":", 1) for line in yaml.read_text().splitlines()
+                  if line and not line.startswith("#") and ":" in line)
+    nd = float(values["gyroscope_noise_density"].split("#")[0])
+    assert nd == pytest.approx(max(out["gyro"]["noise_density"]))
+    assert float(values["update_rate"].split("#")[0]) == pytest.approx(out["rate_hz"], rel=1e-5)
+    human = run_cli("drift", gappy_session).stdout
+    assert "noise density" in human and "bias instability" in human
+    assert_one_line_error(run_cli("drift", gappy_session, "--basic", "mode", check=False),
+                          "--basic")
