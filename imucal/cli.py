@@ -37,9 +37,9 @@ def _root(
 
 
 def _register() -> None:
-    from imucal.commands import calibrate, drift, export, info, repair, simulate
+    from imucal.commands import calibrate, drift, export, fuse, info, repair, simulate
 
-    for module in (simulate, info, calibrate, drift, export, repair):
+    for module in (simulate, info, calibrate, drift, fuse, export, repair):
         module.register(app)
 
 

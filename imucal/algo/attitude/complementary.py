@@ -1,0 +1,76 @@
+"""The thesis' complementary filter (its Arduino part), for roll and pitch:
+
+    angle_k = K·(angle_{k−1} + ω_k·dt_k) + (1 − K)·angle_acc,k
+
+with dt from the timestamps; roll uses gx, pitch gy (the thesis' small-angle form), yaw is the
+integrated gz. K = 0 is the accelerometer alone, K = 1 the gyro alone (drifts). The equivalent
+time constant is T = K·dt/(1 − K). Constant K: a first-order IIR filter, run with
+``scipy.signal.lfilter``; ``complementary_masked`` takes a per-sample K (compiled), used to hold
+out accelerometer samples, and equals the lfilter version for constant K (a test keeps it so).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+from imucal.algo import quaternion as quat
+from imucal.algo.attitude._numba import njit
+from imucal.algo.attitude.tilt import tilt_angles
+
+
+def _dt(t: np.ndarray) -> np.ndarray:
+    d = np.diff(t, prepend=t[0])
+    if len(t) > 1:
+        d[0] = t[1] - t[0]
+    return d
+
+
+def complementary_angles(gyro, accel, t, gain: float):
+    """(roll, pitch, yaw) in rad."""
+    k = float(gain)
+    if not 0.0 <= k <= 1.0:
+        raise ValueError("gain must be within 0..1")
+    dt = _dt(np.asarray(t, float))
+    roll_a, pitch_a = tilt_angles(accel)
+    out = []
+    for w, acc in ((gyro[:, 0], roll_a), (gyro[:, 1], pitch_a)):
+        u = k * w * dt + (1.0 - k) * acc
+        u[0] = acc[0]  # start from the accelerometer's angle
+        y, _ = signal.lfilter([1.0], [1.0, -k], u, zi=[0.0])
+        out.append(y)
+    yaw = np.cumsum(gyro[:, 2] * dt) - gyro[0, 2] * dt[0]
+    return out[0], out[1], yaw
+
+
+@njit(cache=True, nogil=True)
+def _masked(w, acc, dt, gains, out):
+    y = acc[0]
+    out[0] = y
+    for i in range(1, w.shape[0]):
+        k = gains[i]
+        y = k * (y + w[i] * dt[i]) + (1.0 - k) * acc[i]
+        out[i] = y
+
+
+def complementary_masked(gyro, accel, t, gains: np.ndarray):
+    """Roll and pitch (rad) with a per-sample gain (1 where the accelerometer is held out)."""
+    dt = _dt(np.asarray(t, float))
+    roll_a, pitch_a = tilt_angles(accel)
+    res = []
+    for c, acc in ((0, roll_a), (1, pitch_a)):
+        y = np.empty(len(t))
+        _masked(np.ascontiguousarray(gyro[:, c], float), np.ascontiguousarray(acc, float), dt,
+                np.ascontiguousarray(gains, float), y)
+        res.append(y)
+    return res[0], res[1]
+
+
+def complementary(gyro, accel, t, gain: float = 0.95) -> np.ndarray:
+    roll, pitch, yaw = complementary_angles(gyro, accel, t, gain)
+    return quat.from_euler(roll, pitch, yaw)
+
+
+def equivalent_time_constant(gain: float, dt: float) -> float:
+    """T = K·dt/(1 − K), s (∞ for K = 1)."""
+    return float("inf") if gain >= 1.0 else gain * dt / (1.0 - gain)

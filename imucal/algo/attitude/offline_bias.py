@@ -1,0 +1,106 @@
+"""Gyro bias over a whole recording, offline: the mean gyro reading of every rest period
+(gyro and accelerometer steady within thresholds over a centred window), linearly interpolated
+in time between rests and held before the first and after the last."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from imucal.algo.attitude._numba import njit
+
+
+@njit(cache=True, nogil=True)
+def _rest(gyro, accel, w, thr_g, thr_a, out):
+    n = gyro.shape[0]
+    h = w // 2
+    c = np.zeros((n + 1, 6))
+    for k in range(n):
+        for j in range(3):
+            c[k + 1, j] = c[k, j] + gyro[k, j]
+            c[k + 1, 3 + j] = c[k, 3 + j] + accel[k, j]
+    ok = np.zeros(n + 1)
+    for k in range(n):
+        a = max(0, k - h)
+        b = min(n, k - h + w)
+        if b - a < w:  # near the ends the window is the w samples at the end
+            a, b = (0, min(w, n)) if k - h < 0 else (max(0, n - w), n)
+        m = b - a
+        dg = 0.0
+        da = 0.0
+        for j in range(3):
+            dg += (gyro[k, j] - (c[b, j] - c[a, j]) / m) ** 2
+            da += (accel[k, j] - (c[b, 3 + j] - c[a, 3 + j]) / m) ** 2
+        steady = 1.0 if (dg < thr_g * thr_g and da < thr_a * thr_a) else 0.0
+        ok[k + 1] = ok[k] + steady
+    for k in range(n):
+        a = max(0, k - h)
+        b = min(n, k - h + w)
+        if b - a < w:
+            a, b = (0, min(w, n)) if k - h < 0 else (max(0, n - w), n)
+        out[k] = ok[b] - ok[a] >= b - a - 1e-9
+
+
+def rest_mask(gyro: np.ndarray, accel: np.ndarray, rate_hz: float, window_s: float = 1.5,
+              gyro_dps: float = 2.0, acc: float = 0.5) -> np.ndarray:
+    """True where the sensor is still: within a centred window, no gyro sample deviates from
+    the window mean by more than ``gyro_dps`` and no accelerometer sample by more than ``acc``
+    (compiled; ``rest_mask_reference`` is the plain version)."""
+    w = max(3, int(round(window_s * rate_hz)))
+    out = np.zeros(len(gyro), np.bool_)
+    _rest(np.ascontiguousarray(gyro, float), np.ascontiguousarray(accel, float), w,
+          math.radians(gyro_dps), float(acc), out)
+    return out
+
+
+def rest_mask_reference(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
+                        window_s: float = 1.5, gyro_dps: float = 2.0,
+                        acc: float = 0.5) -> np.ndarray:
+    """The plain version of :func:`rest_mask` (scipy's uniform filter, edge windows held)."""
+    w = max(3, int(round(window_s * rate_hz)))
+    n = len(gyro)
+    out = np.zeros(n, bool)
+    h = w // 2
+    lo = np.clip(np.arange(n) - h, 0, max(n - w, 0))
+    hi = np.minimum(lo + w, n)
+    cg = np.vstack([np.zeros(3), np.cumsum(gyro, axis=0)])
+    ca = np.vstack([np.zeros(3), np.cumsum(accel, axis=0)])
+    m = (hi - lo)[:, None]
+    dev_g = np.linalg.norm(gyro - (cg[hi] - cg[lo]) / m, axis=1) < math.radians(gyro_dps)
+    dev_a = np.linalg.norm(accel - (ca[hi] - ca[lo]) / m, axis=1) < acc
+    ok = np.concatenate([[0], np.cumsum(dev_g & dev_a)])
+    out[:] = ok[hi] - ok[lo] >= hi - lo
+    return out
+
+
+def bias_trajectory(t: np.ndarray, gyro: np.ndarray, rest: np.ndarray,
+                    fallback: np.ndarray | None = None, min_samples: int = 50) -> np.ndarray:
+    """N×3 bias: rest-period means interpolated over time (``fallback`` where no rest)."""
+    d = np.diff(np.concatenate([[0], rest.astype(int), [0]]))
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    tc, bs = [], []
+    for a, b in zip(starts, ends, strict=True):
+        if b - a >= min_samples:
+            tc.append(t[a:b].mean())
+            bs.append(gyro[a:b].mean(axis=0))
+    if not tc:
+        base = np.zeros(3) if fallback is None else np.asarray(fallback, float)
+        return np.tile(base, (len(t), 1))
+    tc, bs = np.array(tc), np.array(bs)
+    return np.stack([np.interp(t, tc, bs[:, c]) for c in range(3)], axis=1)
+
+
+def initial_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                 min_s: float = 1.0, search_s: float = 60.0) -> np.ndarray | None:
+    """The mean gyro reading of the first rest period of at least ``min_s`` within the first
+    ``search_s`` (the thesis' pre-flight bias calibration), or None when there is none."""
+    n = min(len(t), max(3, int(round(search_s * rate_hz))))
+    gyro, accel, t = gyro[:n], accel[:n], t[:n]
+    rest = rest_mask(gyro, accel, rate_hz)
+    d = np.diff(np.concatenate([[0], rest.astype(int), [0]]))
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    for a, b in zip(starts, ends, strict=True):
+        if t[b - 1] - t[a] >= min_s:
+            return gyro[a:b].mean(axis=0)
+    return None

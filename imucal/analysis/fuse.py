@@ -1,0 +1,290 @@
+"""`imucal fuse` / `imucal sweep` as library calls: attitude from a recording by one of the
+methods, its accuracy against ground truth, and the in-flight gyro drift."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from imucal.algo import quaternion as quat
+from imucal.algo.attitude.compensation import compensation, compensation_euler
+from imucal.algo.attitude.complementary import complementary, complementary_masked
+from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
+from imucal.algo.attitude.offline_bias import initial_bias, rest_mask
+from imucal.algo.attitude.quaternion_filter import QuaternionFilterSettings, quaternion_filter
+from imucal.algo.attitude.smoother import SmootherSettings, smooth
+from imucal.algo.attitude.tilt import initial_attitude, tilt_quaternion
+from imucal.algo.attitude.vqf_wrapper import vqf_attitude
+from imucal.errors import ImucalError
+from imucal.io.imu_data import ImuData
+
+METHODS = ("gyro", "accel", "complementary", "compensation", "quaternion", "vqf", "vqf-offline",
+           "smoother")
+YAW_NOTE = ("yaw comes from the gyro alone (6 axes have no heading reference) and drifts; "
+            "roll and pitch are referenced to gravity")
+
+
+@dataclass
+class FuseSettings:
+    """Method parameters. Gains are dimensionless, time constants in s."""
+
+    method: str = "complementary"
+    gain: float = 0.95
+    """complementary: K."""
+    order: int = 3
+    """compensation: 1 or 3."""
+    time_constant: float = 5.0
+    """compensation: T of F(p), s."""
+    form: str = "vector"
+    """compensation: vector (any attitude) or euler (the thesis' roll/pitch form)."""
+    tau: float = 3.0
+    """quaternion and smoother: accelerometer low-pass time constant, s."""
+    kinematics: str = "quaternion"
+    """gyro: quaternion or euler (the thesis' Euler-angle equations)."""
+    initial_bias: bool = True
+    """gyro, complementary, compensation: subtract the gyro mean of the first still period
+    (pre-flight bias calibration), when the recording starts still."""
+
+
+@dataclass
+class FuseResult:
+    method: str
+    q: np.ndarray
+    bias: np.ndarray | None
+    """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one."""
+    notes: list[str] = field(default_factory=list)
+
+    def euler_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r, p, y = quat.to_euler(self.q)
+        return np.degrees(r), np.degrees(p), np.degrees(np.unwrap(y))
+
+
+def _bias0(data: ImuData, s: FuseSettings, notes: list[str]):
+    if not s.initial_bias:
+        return np.zeros(3)
+    b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
+    if b is None:
+        notes.append("the recording does not start still: no pre-flight gyro bias removed")
+        return np.zeros(3)
+    notes.append(f"pre-flight gyro bias removed: {np.round(np.degrees(b), 4).tolist()} deg/s")
+    return b
+
+
+def _alignment_bias(data: ImuData, notes: list[str], seconds: float = 1.0):
+    """Initial alignment, as a real-time INS does it: when the first ``seconds`` are still,
+    the filter starts from their mean gyro reading as the bias (and their tilt)."""
+    n = max(2, int(round(seconds * data.rate_hz)))
+    if data.n <= n:
+        return None
+    rest = rest_mask(data.gyro[:n], data.accel[:n], data.rate_hz, window_s=min(seconds, 1.0))
+    if rest.all():
+        notes.append(f"initial alignment over the first {seconds:g} s (still)")
+        return data.gyro[:n].mean(axis=0)
+    return None
+
+
+def fuse(data: ImuData, s: FuseSettings) -> FuseResult:
+    """Attitude at every sample by ``s.method``."""
+    if s.method not in METHODS:
+        raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
+    g, a, t, fs = data.gyro, data.accel, data.t, data.rate_hz
+    if len(data.gaps) and s.method in ("vqf", "vqf-offline", "smoother", "compensation"):
+        notes = [f"{data.dropped} dropped samples: the filters step over the gaps"]
+    else:
+        notes = []
+    if s.method == "accel":
+        return FuseResult("accel", tilt_quaternion(a), None, notes)
+    if s.method == "gyro":
+        b = _bias0(data, s, notes)
+        q0 = initial_attitude(a, fs)
+        if s.kinematics == "euler":
+            q = euler_kinematics(g - b, t, q0)
+        elif s.kinematics == "quaternion":
+            q = strapdown(g - b, t, q0)
+        else:
+            raise ImucalError("--kinematics must be quaternion or euler")
+        return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes)
+    if s.method == "complementary":
+        if not 0.0 <= s.gain <= 1.0:
+            raise ImucalError("--gain must be within 0..1 (0: accelerometer only, 1: gyro only)")
+        b = _bias0(data, s, notes)
+        return FuseResult("complementary", complementary(g - b, a, t, s.gain), None, notes)
+    if s.method == "compensation":
+        if s.order not in (1, 3):
+            raise ImucalError("--order must be 1 or 3")
+        if s.time_constant <= 0:
+            raise ImucalError("--time-constant must be positive (seconds)")
+        b = _bias0(data, s, notes)
+        f = compensation if s.form == "vector" else compensation_euler
+        return FuseResult("compensation", f(g - b, a, t, fs, s.order, s.time_constant), None,
+                          notes)
+    if s.method == "quaternion":
+        if s.tau <= 0:
+            raise ImucalError("--tau must be positive (seconds)")
+        b0 = _alignment_bias(data, notes)
+        q, b, _ = quaternion_filter(g, a, t, initial_attitude(a, fs),
+                                    QuaternionFilterSettings(tau_s=s.tau), b0=b0)
+        return FuseResult("quaternion", q, b, notes)
+    if s.method in ("vqf", "vqf-offline"):
+        q, b = vqf_attitude(g, a, t, offline=s.method == "vqf-offline")
+        return FuseResult(s.method, q, b, notes)
+    q, b = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau))
+    return FuseResult("smoother", q, b, notes)
+
+
+# ------------------------------------------------------------------------------ evaluation
+def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarray | None = None):
+    """Ground truth at the data's samples: the session's own, or a reference CSV interpolated
+    (slerp) onto the sample times. Returns N×4 with NaN rows where unknown, or None."""
+    if t_ref is None:
+        return data.truth_q
+    t = data.t
+    q_ref = np.asarray(q_ref, float)
+    i = np.clip(np.searchsorted(t_ref, t) - 1, 0, len(t_ref) - 2)
+    span = t_ref[i + 1] - t_ref[i]
+    s = np.clip((t - t_ref[i]) / np.where(span > 0, span, 1), 0, 1)
+    q = quat.slerp(q_ref[i], q_ref[i + 1], s)
+    outside = (t < t_ref[0] - 1e-9) | (t > t_ref[-1] + 1e-9)
+    q[outside] = np.nan
+    return q
+
+
+def inclination_errors_deg(q: np.ndarray, q_true: np.ndarray) -> np.ndarray:
+    return np.degrees(quat.inclination_error(q, q_true))
+
+
+def inclination_rmse_deg(q: np.ndarray, q_true: np.ndarray, mask: np.ndarray | None = None):
+    ok = np.all(np.isfinite(q_true), axis=1)
+    if mask is not None:
+        ok &= mask
+    if not ok.any():
+        return None
+    e = inclination_errors_deg(q[ok], q_true[ok])
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def inflight_drift(q: np.ndarray, gyro: np.ndarray, t: np.ndarray, window_s: float = 5.0,
+                   max_points: int = 2000):
+    """The thesis' in-flight gyro drift (§7): the gyro minus the body rates the estimated
+    attitude implies (ω̂ = Log(q_{k−1}⁻¹ q_k)/dt, the exact form of γ̇, θ̇·cosγ …), averaged
+    over ``window_s``; returns (t, drift N×3 rad/s) decimated to ≤ ``max_points``."""
+    dq = quat.multiply(quat.conjugate(q[:-1]), q[1:])
+    dt = np.maximum(np.diff(t), 1e-9)
+    implied = quat.to_rotvec(dq) / dt[:, None]
+    d = gyro[1:] - implied
+    tm = t[1:]
+    rate = 1.0 / float(np.median(dt))
+    w = max(1, int(round(window_s * rate)))
+    m = len(d) // w
+    if m == 0:
+        return tm[:1], d.mean(axis=0, keepdims=True)
+    dd = d[: m * w].reshape(m, w, 3).mean(axis=1)
+    tt = tm[: m * w].reshape(m, w).mean(axis=1)
+    k = max(1, int(math.ceil(m / max_points)))
+    return tt[::k], dd[::k]
+
+
+# ------------------------------------------------------------------------------ sweeps
+def parse_range(text: str) -> np.ndarray:
+    """"start:stop:step" (inclusive stop) or a comma list."""
+    try:
+        if ":" in text:
+            a, b, c = (float(x) for x in text.split(":"))
+            if c <= 0 or b < a:
+                raise ValueError
+            n = int(math.floor((b - a) / c + 1e-9)) + 1
+            return np.round(a + c * np.arange(n), 12)
+        return np.array([float(x) for x in text.split(",") if x.strip()])
+    except ValueError:
+        raise ImucalError(f"cannot read the range {text!r}: use start:stop:step (e.g. 0:1:0.05) "
+                          "or a comma list") from None
+
+
+def quasi_static(data: ImuData, min_s: float = 0.5) -> np.ndarray:
+    """Samples where the sensor is quasi-static (rest detector over 0.5 s windows: gyro within
+    5 deg/s and accelerometer within 0.5 m/s² of the window means), in runs of ≥ ``min_s``."""
+    ok = rest_mask(data.gyro, data.accel, data.rate_hz, window_s=0.5, gyro_dps=5.0, acc=0.5)
+    m = max(1, int(round(min_s * data.rate_hz)))
+    d = np.diff(np.concatenate([[0], ok.astype(int), [0]]))
+    out = np.zeros(data.n, bool)
+    for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+        if e0 - s0 >= m:
+            out[s0:e0] = True
+    return out
+
+
+def reference_free_score(data: ImuData, gain: float, held: np.ndarray) -> float:
+    """Complementary gain score without ground truth (degrees, lower is better).
+
+    The accelerometer is held out during the quasi-static intervals (the filter runs on the
+    gyro alone there, gain 1), and the estimate there is compared with the tilt of the
+    low-passed accelerometer, a good reference only when the sensor is quasi-static. A gain
+    too low brings the accelerometer's linear accelerations into the interval; a gain too high
+    lets the gyro drift."""
+    from scipy.ndimage import uniform_filter1d
+
+    from imucal.algo.attitude.tilt import tilt_angles
+
+    b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
+    g = data.gyro - (b if b is not None else 0.0)
+    gains = np.where(held, 1.0, gain)
+    roll, pitch = complementary_masked(g, data.accel, data.t, gains)
+    w = max(3, int(round(0.25 * data.rate_hz)))
+    r_a, p_a = tilt_angles(uniform_filter1d(data.accel, w, axis=0, mode="nearest"))
+    if not held.any():
+        return float("nan")
+    zero = np.zeros(int(held.sum()))
+    e = inclination_errors_deg(quat.from_euler(roll[held], pitch[held], zero),
+                               quat.from_euler(r_a[held], p_a[held], zero))
+    return float(np.sqrt(np.mean(e * e)))
+
+
+@dataclass
+class SweepResult:
+    method: str
+    parameter: str
+    values: np.ndarray
+    scores: np.ndarray
+    score_kind: str
+    """"inclination_rmse_deg" (against truth) or "reference_free_deg"."""
+    best: float
+    equivalent_time_constant_s: np.ndarray | None
+
+
+def sweep(data: ImuData, method: str, values: np.ndarray, q_true: np.ndarray | None,
+          base: FuseSettings | None = None) -> SweepResult:
+    """Score every value of the method's parameter: complementary gain K, compensation time
+    constant T, quaternion τ."""
+    base = base or FuseSettings()
+    param = {"complementary": "gain", "compensation": "time_constant", "quaternion": "tau"}.get(
+        method)
+    if param is None:
+        raise ImucalError("sweep works for complementary (gains), compensation (time "
+                          "constants) and quaternion (tau)")
+    scores = []
+    if q_true is None:
+        if method != "complementary":
+            raise ImucalError("without ground truth (--reference, or a simulated session) only "
+                              "the complementary gain has a reference-free score")
+        held = quasi_static(data)
+        held[: int(2 * data.rate_hz)] = False  # the start says nothing about tracking
+        if held.sum() < data.rate_hz:
+            raise ImucalError("no quasi-static intervals found for the reference-free score; "
+                              "give --reference")
+        for v in values:
+            scores.append(reference_free_score(data, float(v), held))
+        kind = "reference_free_deg"
+    else:
+        for v in values:
+            s = FuseSettings(**{**base.__dict__, "method": method, param: float(v)})
+            scores.append(inclination_rmse_deg(fuse(data, s).q, q_true))
+        kind = "inclination_rmse_deg"
+    scores = np.array([np.nan if x is None else x for x in scores], float)
+    best = float(values[int(np.nanargmin(scores))])
+    etc = None
+    if method == "complementary":
+        dt = 1.0 / data.rate_hz
+        etc = np.array([np.inf if k >= 1 else k * dt / (1 - k) for k in values])
+    return SweepResult(method, param, np.asarray(values, float), scores, kind, best, etc)

@@ -1,0 +1,194 @@
+"""Attitude methods against truth (simulator, BROAD benchmark), the compensation scheme's
+astatism, fast kernels against their plain versions, and the fuse/sweep CLI contracts."""
+
+import glob
+import json
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA, run_cli
+
+from imucal.algo import quaternion as quat
+from imucal.algo.attitude.compensation import compensate
+from imucal.algo.attitude.complementary import complementary_angles, complementary_masked
+from imucal.algo.attitude.gyro_integration import strapdown, strapdown_reference
+from imucal.analysis.fuse import FuseSettings, fuse, inclination_rmse_deg
+from imucal.io.load import load_imu
+from imucal.io.simulator import SimSettings, simulate
+
+BOUNDS_DEG = {"accel": 10.0, "gyro": 5.0, "complementary": 8.0, "compensation": 3.5,
+              "quaternion": 4.0, "smoother": 3.0}
+
+
+def test_strapdown_fast_equals_reference():
+    rng = np.random.default_rng(0)
+    w = rng.normal(0, 2, (2000, 3))
+    t = np.cumsum(rng.uniform(0.004, 0.006, 2000))
+    q0 = quat.normalize(rng.normal(size=4))
+    assert np.allclose(strapdown(w, t, q0), strapdown_reference(w, t, q0), atol=1e-12)
+
+
+def test_complementary_masked_equals_lfilter():
+    rng = np.random.default_rng(1)
+    g = rng.normal(0, 0.5, (3000, 3))
+    a = np.array([0, 0, 9.81]) + rng.normal(0, 0.3, (3000, 3))
+    t = np.arange(3000) * 0.01
+    r1, p1, _ = complementary_angles(g, a, t, 0.93)
+    r2, p2 = complementary_masked(g, a, t, np.full(3000, 0.93))
+    assert np.allclose(r1, r2, atol=1e-12) and np.allclose(p1, p2, atol=1e-12)
+
+
+@pytest.mark.parametrize("order", [1, 3])
+def test_compensation_astatism(order):
+    """Gyro-channel errors: constant, ramp, parabola. Third order: the first two are rejected
+    (→ 0) and the parabola leaves the bounded offset 6aT²; first order: a constant is rejected,
+    a ramp leaves r·T, a parabola grows."""
+    dt, T = 0.01, 1.0
+    t = np.arange(0, 60, dt)
+    truth = 0.3 * np.sin(0.5 * t)
+    out = {}
+    for name, err in (("constant", 0.2 + 0 * t), ("ramp", 0.01 * t), ("parabola", 1e-3 * t * t)):
+        est = compensate(truth + err, truth, dt, order, T)
+        out[name] = est - truth
+    late = t > 40
+    if order == 3:
+        assert np.abs(out["constant"][late]).max() < 1e-6
+        assert np.abs(out["ramp"][late]).max() < 1e-6
+        assert np.allclose(out["parabola"][late], 6e-3 * T**2, rtol=0.02)
+    else:
+        assert np.abs(out["constant"][late]).max() < 1e-6
+        assert np.allclose(out["ramp"][late], 0.01 * T, rtol=0.02)
+        slope = np.polyfit(t[late], out["parabola"][late], 1)[0]
+        assert slope == pytest.approx(2 * 1e-3 * T, rel=0.05)  # grows without bound
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    p = tmp_path_factory.mktemp("att") / "flight.mcap"
+    simulate(SimSettings(scenario="flight", seed=11, duration_s=40.0)).write(p)
+    return load_imu(p)
+
+
+def test_every_method_within_its_bound(flight):
+    rmse = {}
+    for m, bound in BOUNDS_DEG.items():
+        rmse[m] = inclination_rmse_deg(fuse(flight, FuseSettings(method=m)).q, flight.truth_q)
+        assert rmse[m] < bound, (m, rmse[m])
+    # the offline smoother beats every causal method on the same data
+    assert rmse["smoother"] < min(v for k, v in rmse.items() if k != "smoother")
+    # without the pre-flight bias the gyro alone is lost within seconds (±20 deg/s offsets)
+    raw = inclination_rmse_deg(fuse(flight, FuseSettings(method="gyro", initial_bias=False)).q,
+                               flight.truth_q)
+    assert raw > 20
+
+
+def test_vqf_on_a_calibrated_sensor(tmp_path):
+    p = tmp_path / "ideal.mcap"
+    simulate(SimSettings(scenario="flight", seed=12, duration_s=30.0, errors=False)).write(p)
+    d = load_imu(p)
+    for m in ("vqf", "vqf-offline"):
+        assert inclination_rmse_deg(fuse(d, FuseSettings(method=m)).q, d.truth_q) < 3.0
+
+
+def test_quaternion_filter_any_attitude(multi_session):
+    """Poses with x, y or z pointing up or down (pitch ±90°): the quaternion filter and the
+    smoother stay right where Euler-angle filters break."""
+    from imucal.io.calibration_file import Calibration, apply_calibration
+
+    d = load_imu(multi_session)
+    tp = d.truth_params  # calibrated with the true errors: the accelerometer's tilt is right
+    d = apply_calibration(d, Calibration(
+        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
+        np.array(tp["gyro_bias"]), np.array(tp["gyro_calibration"]["matrix"]), 9.81))
+    pose = np.zeros(d.n, bool)
+    for p in d.poses:
+        pose[p.start:p.stop] = True
+    for m in ("quaternion", "smoother"):
+        r = inclination_rmse_deg(fuse(d, FuseSettings(method=m)).q, d.truth_q, pose)
+        assert r < 1.5, (m, r)
+
+
+def test_fuse_cli_contract(tmp_path, flight_session):
+    out = tmp_path / "att.csv"
+    obj = json.loads(run_cli("fuse", flight_session, "--method", "quaternion", "-o", out,
+                             "--json").stdout)
+    assert out.read_text().splitlines()[0] == "t,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz"
+    assert obj["method"] == "quaternion" and obj["inclination_rmse_deg"] < 5
+    assert "yaw" in obj["yaw_note"]
+    # the same truth through a reference CSV and a contract CSV gives the same score
+    csv, ref = tmp_path / "f.csv", tmp_path / "ref.csv"
+    run_cli("export", flight_session, "-o", csv, "--reference", ref)
+    obj2 = json.loads(run_cli("fuse", csv, "--method", "quaternion", "--reference", ref,
+                              "--json").stdout)
+    assert obj2["inclination_rmse_deg"] == pytest.approx(obj["inclination_rmse_deg"], rel=1e-3)
+    human = run_cli("fuse", flight_session, "--gain", "0.95")
+    assert "inclination RMSE" in human.stdout and "drifts" in human.stderr
+
+
+def test_sweep_cli_contract(flight_session):
+    obj = json.loads(run_cli("sweep", flight_session, "--gains", "0.8:1:0.05", "--json").stdout)
+    assert obj["method"] == "complementary" and obj["gains"] == [0.8, 0.85, 0.9, 0.95, 1.0]
+    assert len(obj["inclination_rmse_deg"]) == 5 and obj["best_gain"] in obj["gains"]
+    best = obj["gains"][int(np.argmin(obj["inclination_rmse_deg"]))]
+    assert obj["best_gain"] == best
+    assert obj["equivalent_time_constant_s"][-1] is None  # K = 1: T = ∞
+    tc = json.loads(run_cli("sweep", flight_session, "--method", "compensation",
+                            "--time-constants", "1,5", "--json").stdout)
+    assert tc["inclination_rmse_deg"][1] < tc["inclination_rmse_deg"][0]
+
+
+BROAD = sorted(glob.glob(str(SHARED_DATA / "broad" / "*.mat")))
+
+
+@pytest.mark.skipif(not BROAD, reason="../shared/data/broad not present")
+def test_broad_benchmark_targets():
+    import scipy.io as sio
+
+    from imucal.io.imu_data import ImuData
+
+    res = {k: [] for k in ("quaternion", "smoother", "vqf", "vqf-offline", "compensation")}
+    compl = {k: [] for k in (0.9, 0.98, 0.995)}
+    for f in BROAD:
+        m = sio.loadmat(f)
+        fs = float(m["sampling_rate"].item())
+        n = len(m["imu_acc"])
+        d = ImuData(t=np.arange(n) / fs, accel=m["imu_acc"], gyro=m["imu_gyr"], temp=None,
+                    rate_hz=fs, source="broad", name=f)
+        q_true = m["opt_quat"]
+        mask = m["movement"].ravel().astype(bool)
+        for k in res:
+            res[k].append(inclination_rmse_deg(fuse(d, FuseSettings(method=k)).q, q_true, mask))
+        for k in compl:
+            compl[k].append(inclination_rmse_deg(
+                fuse(d, FuseSettings(method="complementary", gain=k)).q, q_true, mask))
+    mean = {k: float(np.mean(v)) for k, v in res.items()}
+    assert mean["quaternion"] <= 1.10 * mean["vqf"], mean
+    assert mean["smoother"] < mean["vqf-offline"], mean
+    assert mean["compensation"] < min(np.mean(v) for v in compl.values()), mean
+
+
+def test_compiled_kernels_equal_numpy():
+    from imucal.algo.attitude import kernels
+    from imucal.algo.attitude.offline_bias import rest_mask, rest_mask_reference
+
+    rng = np.random.default_rng(3)
+    q = quat.normalize(rng.normal(size=(500, 4)))
+    v = rng.normal(size=(500, 3))
+    assert np.allclose(kernels.rotate(q, v), quat.rotate(q, v), atol=1e-12)
+    up = np.array([0.0, 0.0, 1.0])
+    assert np.allclose(kernels.up_in_sensor(q), quat.rotate_inverse(q, up), atol=1e-12)
+    # tilt error + world correction: the corrected attitude sees the vector as vertical
+    fixed = kernels.world_correct(kernels.tilt_error(q, v), q)
+    w = quat.rotate(fixed, v)
+    assert np.allclose(w / np.linalg.norm(w, axis=1, keepdims=True), up, atol=1e-9)
+    # turn_vertical makes the vertical equal the target; align_vertical makes v vertical
+    target = quat.normalize(rng.normal(size=(500, 3)) * [1, 1, 1])
+    target = target[:, :3] / np.linalg.norm(target[:, :3], axis=1, keepdims=True)
+    assert np.allclose(kernels.up_in_sensor(kernels.turn_vertical(q, target)), target, atol=1e-9)
+    al = kernels.align_vertical(q, v)
+    assert np.allclose(quat.rotate(al, quat.rotate_inverse(q, v))[:, :2], 0, atol=1e-9)
+    g = rng.normal(0, 0.01, (20000, 3))
+    a = np.array([0, 0, 9.8]) + rng.normal(0, 0.05, (20000, 3))
+    g[5000:6000] += 1.0
+    a[12000:12100] += 2.0
+    assert np.array_equal(rest_mask(g, a, 100.0), rest_mask_reference(g, a, 100.0))
