@@ -109,6 +109,31 @@ def speed(n: int) -> None:
     print(f"  smoother vs VQF offline: {out['smoother'] / out['vqf (offline)']:.2f}×")
 
 
+
+
+def reference_free(seeds=(1, 2, 3, 4, 5)) -> None:
+    """How well the reference-free score picks the complementary gain truth would pick."""
+    import tempfile
+
+    from imucal.analysis.fuse import parse_range, sweep
+    from imucal.io.load import load_imu
+    from imucal.io.simulator import SimSettings, simulate
+
+    vals = parse_range("0.8:0.995:0.005")
+    print("\nreference-free complementary gain choice on simulated 120 s flights (hover pauses):")
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            p = Path(tmp) / f"f{seed}.mcap"
+            simulate(SimSettings(scenario="flight", seed=seed)).write(p)
+            d = load_imu(p)
+            truth = sweep(d, "complementary", vals, d.truth_q)
+            free = sweep(d, "complementary", vals, None)
+            i = int(np.argmin(np.abs(vals - free.best)))
+            print(f"  seed {seed}: truth picks K = {truth.best:.3f} ({np.nanmin(truth.scores):.2f}°),"
+                  f" reference-free picks K = {free.best:.3f} (truth RMSE there "
+                  f"{truth.scores[i]:.2f}°)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--no-ahrs", action="store_true")
@@ -118,6 +143,7 @@ def main() -> None:
         raise SystemExit("../shared/data/broad not found")
     broad(not a.no_ahrs)
     speed(a.speed_samples)
+    reference_free()
 
 
 if __name__ == "__main__":

@@ -163,9 +163,33 @@ class Sines:
         return w * g, dw / self.ramp * g + w * dg
 
 
+@dataclass(frozen=True)
+class Hover:
+    """A smooth on/off envelope: ``on_s`` of manoeuvring, then ``off_s`` of hovering, repeating
+    after ``t0``; ramps of ``ramp_s`` (minimum jerk). value_and_rate(t) → (e, ė)."""
+
+    t0: float
+    on_s: float = 8.0
+    off_s: float = 4.0
+    ramp_s: float = 1.0
+
+    def value_and_rate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        period = self.on_s + self.off_s
+        ph = np.mod(t - self.t0, period)
+        up, dup, _ = min_jerk(ph / self.ramp_s)
+        down, ddown, _ = min_jerk((ph - (self.on_s - self.ramp_s)) / self.ramp_s)
+        e = up - down
+        de = (dup - ddown) / self.ramp_s
+        before = t < self.t0
+        e[before] = 0.0
+        de[before] = 0.0
+        return e, de
+
+
 @dataclass
 class Flight:
-    """Smooth roll/pitch/yaw manoeuvres with linear accelerations and motor vibration."""
+    """Smooth roll/pitch/yaw manoeuvres with linear accelerations and motor vibration, with
+    hover pauses (steady attitude, motors still running) between manoeuvres."""
 
     roll: Sines
     pitch: Sines
@@ -179,15 +203,21 @@ class Flight:
     t_takeoff: float
     duration: float
     poses: list[PoseSpan] = field(default_factory=list)
+    hover: Hover | None = None
 
     def evaluate(self, t: np.ndarray) -> Motion:
         t = np.asarray(t, float)
-        r, dr = self.roll.value_and_rate(t)
-        p, dp = self.pitch.value_and_rate(t)
+        e, de = self.hover.value_and_rate(t) if self.hover is not None else (1.0, 0.0)
+        r0, dr0 = self.roll.value_and_rate(t)
+        p0, dp0 = self.pitch.value_and_rate(t)
+        r, dr = e * r0, de * r0 + e * dr0
+        p, dp = e * p0, de * p0 + e * dp0
         y, dy = self.yaw.value_and_rate(t)
         q = quat.from_euler(r, p, self.yaw0 + y)
         omega = quat.euler_rates_to_body(r, p, dr, dp, dy)
-        accel = np.stack([ax.value_and_rate(t)[0] for ax in self.accel_axes], axis=-1)
+        accel = e[..., None] * np.stack([ax.value_and_rate(t)[0] for ax in self.accel_axes],
+                                        axis=-1) if self.hover is not None else np.stack(
+            [ax.value_and_rate(t)[0] for ax in self.accel_axes], axis=-1)
         on, _, _ = min_jerk((t - self.t_takeoff) / 2.0)
         arg = 2 * np.pi * self.vib_freq[None, :, None] * t[:, None, None] + self.vib_phase[None]
         s = np.sin(arg)

@@ -215,14 +215,34 @@ def quasi_static(data: ImuData, min_s: float = 0.5) -> np.ndarray:
     return out
 
 
-def reference_free_score(data: ImuData, gain: float, held: np.ndarray) -> float:
+def held_out(quasi: np.ndarray, rate_hz: float, guard_s: float = 1.0,
+             score_s: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """(held, scored): the accelerometer is held out from ``guard_s`` before each quasi-static
+    interval to its end; the first ``score_s`` of each interval are scored."""
+    held = np.zeros_like(quasi)
+    scored = np.zeros_like(quasi)
+    d = np.diff(np.concatenate([[0], quasi.astype(int), [0]]))
+    g = int(round(guard_s * rate_hz))
+    m = int(round(score_s * rate_hz))
+    for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+        if a - g <= 0:
+            continue
+        held[a - g:b] = True
+        scored[a:min(b, a + m)] = True
+    return held, scored
+
+
+def reference_free_score(data: ImuData, gain: float, held: np.ndarray,
+                         scored: np.ndarray | None = None) -> float:
     """Complementary gain score without ground truth (degrees, lower is better).
 
-    The accelerometer is held out during the quasi-static intervals (the filter runs on the
-    gyro alone there, gain 1), and the estimate there is compared with the tilt of the
-    low-passed accelerometer, a good reference only when the sensor is quasi-static. A gain
-    too low brings the accelerometer's linear accelerations into the interval; a gain too high
-    lets the gyro drift."""
+    A cross-validation on the recording itself: the accelerometer is held out from a guard
+    time before each quasi-static interval (the filter runs on the gyro alone there, gain 1),
+    and the estimate at the interval's start is compared with the tilt of the low-passed
+    accelerometer, which is a good reference only when the sensor is quasi-static. A gain too
+    low carries the accelerometer's linear accelerations of the preceding motion into it; a
+    gain too high lets the gyro drift."""
+    scored = held if scored is None else scored
     from scipy.ndimage import uniform_filter1d
 
     from imucal.algo.attitude.tilt import tilt_angles
@@ -233,11 +253,11 @@ def reference_free_score(data: ImuData, gain: float, held: np.ndarray) -> float:
     roll, pitch = complementary_masked(g, data.accel, data.t, gains)
     w = max(3, int(round(0.25 * data.rate_hz)))
     r_a, p_a = tilt_angles(uniform_filter1d(data.accel, w, axis=0, mode="nearest"))
-    if not held.any():
+    if not scored.any():
         return float("nan")
-    zero = np.zeros(int(held.sum()))
-    e = inclination_errors_deg(quat.from_euler(roll[held], pitch[held], zero),
-                               quat.from_euler(r_a[held], p_a[held], zero))
+    zero = np.zeros(int(scored.sum()))
+    e = inclination_errors_deg(quat.from_euler(roll[scored], pitch[scored], zero),
+                               quat.from_euler(r_a[scored], p_a[scored], zero))
     return float(np.sqrt(np.mean(e * e)))
 
 
@@ -268,13 +288,12 @@ def sweep(data: ImuData, method: str, values: np.ndarray, q_true: np.ndarray | N
         if method != "complementary":
             raise ImucalError("without ground truth (--reference, or a simulated session) only "
                               "the complementary gain has a reference-free score")
-        held = quasi_static(data)
-        held[: int(2 * data.rate_hz)] = False  # the start says nothing about tracking
-        if held.sum() < data.rate_hz:
-            raise ImucalError("no quasi-static intervals found for the reference-free score; "
-                              "give --reference")
+        held, scored = held_out(quasi_static(data), data.rate_hz)
+        if scored.sum() < data.rate_hz:
+            raise ImucalError("too few quasi-static intervals after motion for the "
+                              "reference-free score; give --reference")
         for v in values:
-            scores.append(reference_free_score(data, float(v), held))
+            scores.append(reference_free_score(data, float(v), held, scored))
         kind = "reference_free_deg"
     else:
         for v in values:

@@ -45,7 +45,7 @@ _DEFAULTS = {
     "static": (100.0, 600.0, 2, 250),
     "six-position": (100.0, None, 2, 250),
     "multi-position": (100.0, None, 2, 250),
-    "flight": (200.0, 120.0, 8, 500),
+    "flight": (200.0, 120.0, 8, 500),  # manoeuvres of 8 s with 4 s hovers between them
 }
 
 
@@ -209,6 +209,7 @@ class Simulation:
             vib_phase=rng.uniform(0, 2 * np.pi, (2, 3)),
             t_takeoff=t_takeoff,
             duration=dur,
+            hover=tj.Hover(t0=t_takeoff + 3.0),
         )
 
     def _gap_mask(self) -> np.ndarray | None:
