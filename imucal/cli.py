@@ -37,9 +37,9 @@ def _root(
 
 
 def _register() -> None:
-    from imucal.commands import calibrate, drift, export, fuse, info, repair, simulate
+    from imucal.commands import calibrate, drift, export, fuse, info, repair, report, simulate
 
-    for module in (simulate, info, calibrate, drift, fuse, export, repair):
+    for module in (simulate, info, calibrate, drift, fuse, report, export, repair):
         module.register(app)
 
 

@@ -53,12 +53,14 @@ class NoiseFit:
 
 
 def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray, tau_min: float = 0.0,
-              min_flat_span: float = 2.5, min_delta_chi2: float = 25.0) -> NoiseFit:
+              min_flat_span: float = 2.5, min_delta_chi2: float = 25.0,
+              tau_trust: float | None = None) -> NoiseFit:
     """Fit the five-term model to one axis' ADEV (τ ≥ ``tau_min``) and report the terms.
 
     Bias instability is reported only when its flat region spans ``min_flat_span`` in τ and
     the fit without it is worse by ``min_delta_chi2`` (a conservative threshold: neighbouring
-    τ of an overlapping ADEV are correlated)."""
+    τ of an overlapping ADEV are correlated), within τ ≤ ``tau_trust`` (e.g. a tenth of the
+    recording, where at least ten independent clusters support the curve)."""
     sel = (tau >= tau_min) & np.isfinite(adev) & (adev > 0)
     t, a, w = tau[sel], adev[sel], np.sqrt(np.maximum(edf[sel], 1.0) / 2.0)
     if len(t) < 3:
@@ -91,6 +93,9 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray, tau_min: float
         value = None
         if rng is not None:
             if name == "bias_instability":
+                if tau_trust is not None:
+                    rng = (rng[0], min(rng[1], tau_trust)) if rng[0] < tau_trust else None
+            if name == "bias_instability" and rng is not None:
                 without = solve(np.array([True, True, False, True, True]))
                 delta_chi2 = 2.0 * (without.cost - sol.cost)
                 if rng[1] / rng[0] >= min_flat_span and delta_chi2 > min_delta_chi2:
@@ -99,7 +104,7 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray, tau_min: float
                         else float(c[k])
                 else:
                     rng = None
-            else:
+            elif name != "bias_instability":
                 value = float(c[k])
         terms[name] = NoiseTerm(value, rng)
     return NoiseFit(terms, c, tau_min)

@@ -221,8 +221,9 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
         result = allan.oadev(seg_data, data.rate_hz, grid)
         fit_res = result if settings.tau_spacing == "log" else allan.oadev(
             seg_data, data.rate_hz, allan.tau_grid(n_long, data.rate_hz, "log", 10))
-        fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], tau_min)
-                for c in range(3)]
+        trust = (max(s.stop - s.start for s in segs) / data.rate_hz) / 10.0
+        fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], tau_min,
+                          tau_trust=trust) for c in range(3)]
         st, sv = _decimate(t_w, est, settings.max_series_points)
         sensors[name] = SensorDrift(
             mean=x.mean(axis=0), std=x.std(axis=0), clipped_mean=est.mean(axis=0),

@@ -1,0 +1,231 @@
+"""`imucal report` and `imucal demo`."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from imucal.commands.common import (
+    AccelRange,
+    AccelUnit,
+    CalibrationPath,
+    GyroRange,
+    GyroUnit,
+    InputPath,
+    console,
+)
+from imucal.errors import ImucalError
+
+
+def report_cmd(
+    session: InputPath,
+    output: Annotated[Path, typer.Option("-o", "--output", help="report.html (one file, opens "
+                                         "offline) or report.csv (per-sample table).",
+                                         show_default=False)],
+    calibration: CalibrationPath = None,
+    attitude: Annotated[Path | None, typer.Option(
+        "--attitude", help="An attitude CSV from `imucal fuse -o` to show.",
+        show_default=False)] = None,
+    method: Annotated[str | None, typer.Option(
+        help="Compute attitude with this fuse method (default: complementary, for recordings "
+        "that move).", show_default=False)] = None,
+    reference: Annotated[Path | None, typer.Option(
+        "--reference", help="Ground truth CSV (t, qw, qx, qy, qz).", show_default=False)] = None,
+    summary: Annotated[Path | None, typer.Option(
+        "--summary", help="Also write the tables (calibration, noise, sweep) as CSV.",
+        show_default=False)] = None,
+    accel_unit: AccelUnit = "mps2",
+    gyro_unit: GyroUnit = "rads",
+    accel_range: AccelRange = 2,
+    gyro_range: GyroRange = 250,
+) -> None:
+    """Write a report of a recording: HTML with plots, or a CSV table.
+
+    Sections appear when their data exist: session summary and gaps, raw time series, static
+    intervals and pose norms, calibration with 1σ, Allan deviation and noise, drift over time
+    and temperature, attitude against the reference, and the gain sweep."""
+    from imucal.analysis.fuse import FuseResult
+    from imucal.commands.common import load_input
+    from imucal.io.calibration_file import read_calibration
+    from imucal.io.session_info import describe
+    from imucal.report.html_report import Report
+    from imucal.report.session_report import (
+        add_sections,
+        analyse,
+        summary_rows,
+        write_csv,
+        write_html,
+        write_summary,
+    )
+
+    suffix = output.suffix.lower()
+    if suffix not in (".html", ".htm", ".csv"):
+        raise ImucalError("-o must end in .html or .csv")
+    if attitude is not None and method is not None:
+        raise ImucalError("give --attitude or --method, not both")
+    raw = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
+    cal = read_calibration(calibration) if calibration is not None else None
+    q_true = _reference(raw, reference)
+    att = None
+    if attitude is not None:
+        att = FuseResult("attitude file", _read_attitude(attitude, raw), None)
+    info = describe(session) if session.suffix.lower() == ".mcap" else None
+    content = analyse(raw, info=info, calibration=cal, attitude=att, method=method,
+                      q_true=q_true)
+    if suffix == ".csv":
+        write_csv(output, content)
+    else:
+        rep = Report(f"imucal report: {raw.name}", f"from {session.name}")
+        add_sections(rep, content)
+        write_html(output, rep)
+    if summary is not None:
+        write_summary(summary, summary_rows(content, raw.name))
+    console.print(f"[green]wrote[/] {output}" + (f" and {summary}" if summary else ""))
+    if content.calibration_note and content.calibration is None and raw.poses:
+        console.print(f"  note: no calibration section: {content.calibration_note}")
+
+
+def _reference(raw, reference):
+    from imucal.analysis.fuse import reference_on
+    from imucal.io.csv_io import read_reference_csv
+
+    if reference is None:
+        return reference_on(raw)
+    t, q = read_reference_csv(reference)
+    return reference_on(raw, t, q)
+
+
+def _read_attitude(path: Path, raw):
+    import numpy as np
+    import pandas as pd
+
+    from imucal.analysis.fuse import reference_on
+
+    try:
+        df = pd.read_csv(path)
+    except Exception as exc:  # noqa: BLE001
+        raise ImucalError(f"{path.name}: not a readable attitude CSV ({exc})") from None
+    need = ["t", "qw", "qx", "qy", "qz"]
+    if any(c not in df.columns for c in need):
+        raise ImucalError(f"{path.name}: an attitude CSV needs the columns {', '.join(need)}")
+    q = reference_on(raw, df["t"].to_numpy(float), df[need[1:]].to_numpy(float))
+    if np.isnan(q).any():
+        raise ImucalError(f"{path.name}: its times do not cover the session's")
+    return q
+
+
+def demo_cmd(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Folder for the sessions and "
+                                         "reports.")] = Path("imucal-demo"),
+    seed: Annotated[int, typer.Option(help="Simulator seed.")] = 1,
+) -> None:
+    """Run the whole job with no hardware: simulate a multi-position calibration capture, a
+    still recording and a flight; calibrate, characterise the noise, fuse with the thesis'
+    filter at gain 0.95 and with the smoother, sweep the gain; write HTML and CSV reports."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from imucal.analysis.calibrate import CalibrationSettings, calibrate
+    from imucal.analysis.drift import drift
+    from imucal.analysis.fuse import (
+        FuseSettings,
+        fuse,
+        inclination_rmse_deg,
+        parse_range,
+        sweep,
+    )
+    from imucal.io.calibration_file import Calibration, apply_calibration, write_calibration
+    from imucal.io.kalibr import write_kalibr_yaml
+    from imucal.io.load import load_imu
+    from imucal.io.simulator import SimSettings, simulate
+    from imucal.report.html_report import Report
+    from imucal.report.session_report import (
+        ReportContent,
+        add_sections,
+        summary_rows,
+        write_csv,
+        write_html,
+        write_summary,
+    )
+
+    t0 = time.perf_counter()
+    output.mkdir(parents=True, exist_ok=True)
+    paths = {k: output / f"{k}.mcap" for k in ("calibration", "still", "flight")}
+    steps = ["simulate calibration capture", "simulate still recording", "simulate flight",
+             "calibrate", "drift and noise", "fuse (complementary 0.95, smoother)", "gain sweep",
+             "reports"]
+    with Progress(TextColumn("{task.description:38s}"), BarColumn(), TextColumn(
+            "{task.completed}/{task.total}"), TimeElapsedColumn(), console=console) as prog:
+        task = prog.add_task("starting", total=len(steps))
+
+        def step(i):
+            prog.update(task, completed=i, description=steps[i] if i < len(steps) else "done")
+
+        step(0)
+        simulate(SimSettings(scenario="multi-position", seed=seed, poses=26,
+                             samples_per_pose=4000)).write(paths["calibration"])
+        step(1)
+        simulate(SimSettings(scenario="static", seed=seed, duration_s=1800.0)).write(
+            paths["still"])
+        step(2)
+        simulate(SimSettings(scenario="flight", seed=seed, duration_s=120.0)).write(
+            paths["flight"])
+        step(3)
+        cal_data = load_imu(paths["calibration"])
+        cal_result = calibrate(cal_data, CalibrationSettings(latitude=50.45, height=180.0))
+        cal_file = output / "cal.json"
+        write_calibration(cal_file, cal_result.to_json())
+        cal = Calibration(cal_result.accel_bias, cal_result.accel_matrix, cal_result.gyro_bias,
+                          cal_result.gyro_matrix, cal_result.gravity)
+        step(4)
+        # the same seed simulates the same unit: its calibration applies to all three sessions
+        still_raw = load_imu(paths["still"])
+        still = apply_calibration(still_raw, cal)
+        drift_result = drift(still)
+        write_kalibr_yaml(output / "imu.yaml", drift_result.kalibr(), note="imucal demo")
+        step(5)
+        flight_raw = load_imu(paths["flight"])
+        flight = apply_calibration(flight_raw, cal)
+        q_true = flight.truth_q
+        comp = fuse(flight, FuseSettings(method="complementary", gain=0.95))
+        best = fuse(flight, FuseSettings(method="smoother"))
+        rm_comp = inclination_rmse_deg(comp.q, q_true)
+        rm_best = inclination_rmse_deg(best.q, q_true)
+        step(6)
+        sw = sweep(flight, "complementary", parse_range("0:1:0.05"), q_true)
+        step(7)
+        rep = Report("imucal demo report", "three simulated MPU-6050 recordings: a 26-pose "
+                     "calibration capture, 30 minutes still, 2 minutes of flight")
+        c1 = ReportContent(data=cal_data, raw=cal_data, calibration=cal_result)
+        c2 = ReportContent(data=still, raw=still_raw, drift=drift_result)
+        c3 = ReportContent(data=flight, raw=flight_raw, fused=[(comp, rm_comp), (best, rm_best)],
+                           q_true=q_true, sweep=sw)
+        add_sections(rep, c1, "cal-")
+        add_sections(rep, c2, "still-")
+        add_sections(rep, c3, "flight-")
+        html_path = output / "report.html"
+        write_html(html_path, rep)
+        csv_path = output / "flight_report.csv"
+        write_csv(csv_path, c3)
+        summary = output / "summary.csv"
+        write_summary(summary, summary_rows(c1, "calibration") + summary_rows(c2, "still")
+                      + summary_rows(c3, "flight"))
+        step(len(steps))
+    console.print(f"[bold]imucal demo[/] finished in {time.perf_counter() - t0:.1f} s:")
+    console.print(f"  calibration: {len(cal_result.intervals)} poses, |a| − g residual "
+                  f"{cal_result.residual_before * 1e3:.1f} → {cal_result.residual_after * 1e3:.1f}"
+                  f" mm/s², written to {cal_file}")
+    g = drift_result.sensors["gyro"].term("white")
+    console.print(f"  noise: gyro density {max(v for v in g if v is not None):.2e} rad/s/√Hz "
+                  f"(Kalibr file {output / 'imu.yaml'})")
+    console.print(f"  attitude: complementary K=0.95 {rm_comp:.2f}°, smoother {rm_best:.2f}° "
+                  f"inclination RMSE; best gain in the sweep {sw.best:g}")
+    console.print(f"  files: {html_path}, {csv_path}, {summary}, sessions "
+                  f"{', '.join(str(p) for p in paths.values())}")
+
+
+def register(app) -> None:
+    app.command("report")(report_cmd)
+    app.command("demo")(demo_cmd)

@@ -1,0 +1,198 @@
+"""Report sections from analysis results: each section appears when its data exist."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from imucal.algo import quaternion as quat
+from imucal.report import plots
+from imucal.report.html_report import Report, Section
+
+G0 = 9.80665
+
+
+def _f(v, fmt="%.4g"):
+    return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt % v
+
+
+def session_section(report: Report, data, info: dict | None = None, prefix: str = "") -> None:
+    s = report.add(Section(f"{prefix}session", f"Session: {data.name}"))
+    rows = [["samples", f"{data.n:,}"], ["duration", f"{data.duration_s:.2f} s"],
+            ["rate", f"{data.rate_hz:.3f} Hz"], ["source", data.source],
+            ["dropped samples", f"{data.dropped} in {len(data.gaps)} gap(s)"]]
+    if data.temp is not None:
+        rows.append(["temperature", f"{np.min(data.temp):.2f} … {np.max(data.temp):.2f} °C"])
+    cfg = data.config
+    if cfg is not None:
+        rows += [["ranges", f"±{cfg.accel_range_g} g, ±{cfg.gyro_range_dps} deg/s"],
+                 ["DLPF / divider", f"{cfg.dlpf_cfg} / {cfg.smplrt_div}"],
+                 ["firmware", cfg.firmware_version or "—"], ["host", cfg.host or "—"],
+                 ["start", cfg.start_time or "—"]]
+        if cfg.note:
+            rows.append(["note", cfg.note])
+    if info and info.get("truncated"):
+        rows.append(["file", f"truncated: {info.get('truncation', '')}"])
+    s.table(["", "value"], rows)
+    if len(data.gaps):
+        s.heading("Gaps")
+        s.table(["at t, s", "sample", "samples lost"],
+                [[f"{data.t[i]:.3f}", int(i), int(m)] for i, m in data.gaps[:50]])
+    for n in data.notes:
+        s.text(n, "note")
+
+
+def timeseries_section(report: Report, data, spans=None, prefix: str = "") -> None:
+    s = report.add(Section(f"{prefix}timeseries", "Raw time series"))
+    gaps = [data.t[i] for i, _ in data.gaps] if len(data.gaps) else None
+    span_t = [(data.t[a], data.t[min(b, data.n) - 1]) for a, b in spans] if spans else None
+    s.plot(plots.time_series(data.t, data.accel, data.gyro, span_t, gaps),
+           "Min/max envelope per bucket (shaded) and bucket mean (line); shaded yellow: still "
+           "intervals used for calibration; dotted: gaps from dropped samples.")
+
+
+def calibration_sections(report: Report, result, prefix: str = "") -> None:
+    s = report.add(Section(f"{prefix}intervals", "Static intervals and pose norms"))
+    s.text(f"{len(result.intervals)} still poses from {result.interval_source}"
+           + (f" (threshold multiplier {result.multiplier:g})" if result.multiplier else ""))
+    s.plot(plots.pose_norms(result.norms_before, result.norms_after, result.gravity),
+           "Accelerometer norm of every pose's mean before and after calibration, against g.")
+    c = report.add(Section(f"{prefix}calibration", "Calibration"))
+    sig = result.accel_sigma
+
+    def pm(v, sv, fmt):
+        return fmt % v + ("" if sv is None else " ± " + fmt % sv)
+
+    rows = [["bias, mg"] + [pm(result.accel_bias[i] / G0 * 1e3,
+                                None if sig is None else sig[i] / G0 * 1e3, "%.2f")
+                            for i in range(3)],
+            ["scale error, %"] + [pm((result.accel_scale[i] - 1) * 100,
+                                     None if sig is None else sig[3 + i] * 100, "%.3f")
+                                  for i in range(3)],
+            ["non-orthogonality α (yz, zy, zx), deg"] + [
+                pm(math.degrees(result.accel_angles[i]),
+                   None if sig is None else math.degrees(sig[6 + i]), "%.3f") for i in range(3)]]
+    c.heading(f"Accelerometer ({result.method}-position, g = {result.gravity:.5f} m/s²)")
+    c.table(["parameter", "x", "y", "z"], rows)
+    c.text(f"|a| − g residual RMS: {result.residual_before * 1e3:.2f} mm/s² before, "
+           f"{result.residual_after * 1e3:.2f} mm/s² after, over {result.samples_used:,} samples.")
+    c.heading("Gyroscope")
+    c.table(["parameter", "x", "y", "z"],
+            [["bias, deg/s"] + [pm(math.degrees(result.gyro_bias[i]),
+                                   math.degrees(result.gyro_bias_sigma[i]), "%.4f")
+                                for i in range(3)],
+             ["scale error, %"] + [f"{(v - 1) * 100:.3f}" for v in
+                                   np.linalg.norm(np.linalg.inv(result.gyro_matrix), axis=1)]])
+    c.text(f"{result.gyro_method}; Earth rate: {result.earth_rate}.", "note")
+    for w in result.warnings:
+        c.text("warning: " + w, "note")
+
+
+_UNITS = {"accel": ("m/s²", 1e3 / G0, "mg"), "gyro": ("rad/s", 180 / math.pi, "deg/s")}
+
+
+def drift_sections(report: Report, result, data, prefix: str = "") -> None:
+    s = report.add(Section(f"{prefix}allan", "Allan deviation and noise parameters"))
+    svgs = []
+    rows = []
+    for name in ("gyro", "accel"):
+        sd = result.sensors[name]
+        a = sd.allan
+        taus = np.exp(np.linspace(np.log(a.tau[0]), np.log(a.tau[-1]), 80))
+        models = [f.model(taus) if f.coefficients.any() else None for f in sd.fits]
+        svgs.append(plots.allan(a.tau, a.adev, a.ci_low, a.ci_high, taus, models,
+                                _UNITS[name][0], f"{name}: ADEV with 68 % confidence band, "
+                                "fitted noise model dashed"))
+        for term, label in (("white", "noise density"), ("bias_instability", "bias instability"),
+                            ("random_walk", "random walk"), ("quantization", "quantisation")):
+            vals = sd.term(term)
+            rng = sd.ranges(term)
+            rows.append([f"{name} {label}"] + [_f(v, "%.3e") for v in vals]
+                        + ["; ".join("—" if r is None else f"{r[0]:.3g}–{r[1]:.3g} s" for r in rng)])
+    s.plots(svgs)
+    s.table(["parameter (SI units)", "x", "y", "z", "τ range used"], rows)
+    k = result.kalibr()
+    s.text(f"Kalibr (worst axis): accelerometer {_f(k['accelerometer_noise_density'], '%.3e')} "
+           f"m/s²/√Hz, {_f(k['accelerometer_random_walk'], '%.3e')} m/s³/√Hz; gyroscope "
+           f"{_f(k['gyroscope_noise_density'], '%.3e')} rad/s/√Hz, "
+           f"{_f(k['gyroscope_random_walk'], '%.3e')} rad/s²/√Hz; update rate "
+           f"{k['update_rate']:.4g} Hz.")
+    d = report.add(Section(f"{prefix}drift", "Drift over time and against temperature"))
+    svgs = []
+    for name in ("gyro", "accel"):
+        sd = result.sensors[name]
+        unit, scale, label = _UNITS[name]
+        svgs.append(plots.drift_series(sd.series_t, sd.series, label, scale,
+                                       f"{name}: clipped window estimates (C = "
+                                       f"{result.settings.clip.window})"))
+        if sd.temp_slope is not None and data.temp is not None:
+            c = result.settings.clip.window
+            n = (data.n // c)
+            temp_w = data.temp[: n * c].reshape(n, c).mean(axis=1)
+            est = sd.series if len(sd.series) == n else None
+            if est is not None:
+                svgs.append(plots.versus_temperature(temp_w, est, label, scale,
+                                                     f"{name} against temperature"))
+    d.plots(svgs)
+    rows = [[f"{n} clipped mean"] + [f"{v * _UNITS[n][1]:.4f} {_UNITS[n][2]}"
+                                     for v in result.sensors[n].clipped_mean] for n in ("gyro", "accel")]
+    rows += [[f"{n} trend per hour"] + [f"{v * _UNITS[n][1]:.4f} {_UNITS[n][2]}"
+                                        for v in result.sensors[n].trend_per_hour]
+             for n in ("gyro", "accel")]
+    d.table(["", "x", "y", "z"], rows)
+    for w in result.warnings:
+        d.text("warning: " + w, "note")
+
+
+def attitude_section(report: Report, data, fused, q_true=None, rmse=None,
+                     prefix: str = "", title: str = "Attitude") -> None:
+    s = report.add(Section(f"{prefix}attitude", f"{title} ({fused.method})"))
+    eul = np.stack(fused.euler_deg(), axis=1)
+    ref = err = None
+    if q_true is not None:
+        ok = np.all(np.isfinite(q_true), axis=1)
+        if ok.any():
+            r, p, y = quat.to_euler(np.where(ok[:, None], q_true, [1, 0, 0, 0]))
+            ref = np.degrees(np.stack([r, p, np.unwrap(y)], axis=1))
+            # yaw of 6-axis filters has an arbitrary start: show it relative to the reference
+            eul[:, 2] += ref[0, 2] - eul[0, 2]
+            err = np.where(ok, np.degrees(quat.inclination_error(fused.q, np.where(
+                ok[:, None], q_true, [1, 0, 0, 0]))), np.nan)
+    s.plot(plots.attitude(data.t, eul, ref, err, fused.method),
+           "Roll, pitch, yaw (deg); dashed: reference; bottom: inclination error.")
+    if rmse is not None:
+        s.text(f"Inclination RMSE against the reference: {rmse:.3f}°.")
+    s.text("Yaw comes from the gyro alone (6 axes have no heading reference) and drifts.", "note")
+
+
+def sweep_section(report: Report, res, prefix: str = "") -> None:
+    s = report.add(Section(f"{prefix}sweep", f"Gain sweep ({res.method})"))
+    ylabel = "inclination RMSE, deg" if res.score_kind == "inclination_rmse_deg" else \
+        "reference-free score, deg"
+    s.plot(plots.sweep_curve(res.values, res.scores, res.best, res.parameter, ylabel))
+    rows = []
+    for i, v in enumerate(res.values):
+        row = [f"{v:g}", f"{res.scores[i]:.3f}"]
+        if res.equivalent_time_constant_s is not None:
+            e = res.equivalent_time_constant_s[i]
+            row.append("∞" if not math.isfinite(e) else f"{e:.3g}")
+        rows.append(row)
+    header = [res.parameter, ylabel] + (["T = K·dt/(1−K), s"]
+                                        if res.equivalent_time_constant_s is not None else [])
+    s.table(header, rows)
+    s.text(f"Best {res.parameter}: {res.best:g}.")
+
+
+def try_calibrate(data, settings=None):
+    """The calibration result, or (None, reason) when the session has no usable poses."""
+    from imucal.analysis.calibrate import CalibrationSettings, calibrate
+    from imucal.errors import ImucalError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return calibrate(data, settings or CalibrationSettings()), None
+    except ImucalError as exc:
+        return None, str(exc)

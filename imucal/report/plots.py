@@ -1,0 +1,155 @@
+"""Plots as inline SVG strings (matplotlib, Agg; text kept as text so the file stays small and
+the browser's own fonts render it offline)."""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"svg.fonttype": "none", "font.size": 9, "axes.grid": True,
+                         "grid.alpha": 0.3, "figure.dpi": 100, "font.family": "sans-serif"})
+    return plt
+
+
+def to_svg(fig) -> str:
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", bbox_inches="tight")
+    _plt().close(fig)
+    s = buf.getvalue()
+    return s[s.index("<svg"):]
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_buckets: int = 1500):
+    """Min/max/mean envelope of y (N or N×d) in ≤ ``max_buckets`` buckets: a 10-hour 1 kHz log
+    draws quickly and its spikes stay visible."""
+    n = len(t)
+    if n <= 2 * max_buckets:
+        return t, y, y, y
+    k = int(math.ceil(n / max_buckets))
+    m = n // k
+    yy = y[: m * k].reshape(m, k, *y.shape[1:])
+    tt = t[: m * k].reshape(m, k).mean(axis=1)
+    return tt, yy.min(axis=1), yy.max(axis=1), yy.mean(axis=1)
+
+
+COLORS = ("#d62728", "#2ca02c", "#1f77b4")
+
+
+def time_series(t, accel, gyro, spans=None, gaps=None) -> str:
+    """Six axes against time (m/s², deg/s) with min/max envelopes; still intervals shaded."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(10, 5.2), sharex=True)
+    for ax, y, unit, name in ((axes[0], accel, "m/s²", "accelerometer"),
+                              (axes[1], np.degrees(gyro), "deg/s", "gyroscope")):
+        tt, lo, hi, mean = envelope(t, y)
+        for c in range(3):
+            ax.fill_between(tt, lo[:, c], hi[:, c], color=COLORS[c], alpha=0.25, lw=0)
+            ax.plot(tt, mean[:, c], color=COLORS[c], lw=0.8, label="xyz"[c])
+        ax.set_ylabel(f"{name}, {unit}")
+        if spans:
+            for a, b in spans:
+                ax.axvspan(a, b, color="#ffbf00", alpha=0.15, lw=0)
+        if gaps is not None:
+            for g in gaps:
+                ax.axvline(g, color="k", lw=0.6, ls=":")
+        ax.legend(loc="upper right", ncol=3, fontsize=8)
+    axes[1].set_xlabel("time, s")
+    return to_svg(fig)
+
+
+def pose_norms(before, after, g) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 3))
+    k = np.arange(1, len(before) + 1)
+    ax.plot(k, before, "o", color="#999999", label="before calibration")
+    ax.plot(k, after, "o", color="#1f77b4", label="after calibration")
+    ax.axhline(g, color="k", lw=0.8, label=f"g = {g:.5f}")
+    ax.set_xlabel("pose")
+    ax.set_ylabel("|a| of pose mean, m/s²")
+    ax.legend(fontsize=8)
+    return to_svg(fig)
+
+
+def allan(tau, adev, lo, hi, model_taus, models, unit: str, title: str) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.2, 4))
+    for c in range(adev.shape[1]):
+        ax.loglog(tau, adev[:, c], "o-", ms=3, color=COLORS[c], label="xyz"[c])
+        ax.fill_between(tau, lo[:, c], hi[:, c], color=COLORS[c], alpha=0.15, lw=0)
+        if models is not None and models[c] is not None:
+            ax.loglog(model_taus, models[c], "--", color=COLORS[c], lw=0.8)
+    ax.set_xlabel("τ, s")
+    ax.set_ylabel(f"Allan deviation, {unit}")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    return to_svg(fig)
+
+
+def drift_series(t_s, values, unit: str, scale: float, title: str) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.2, 3.2))
+    v = np.asarray(values)
+    for c in range(v.shape[1]):
+        ax.plot(np.asarray(t_s) / 60.0, (v[:, c] - v[:, c].mean()) * scale, color=COLORS[c],
+                lw=0.8, label="xyz"[c])
+    ax.set_xlabel("time, min")
+    ax.set_ylabel(f"window estimate − mean, {unit}")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    return to_svg(fig)
+
+
+def versus_temperature(temp, values, unit: str, scale: float, title: str) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.2, 3.2))
+    for c in range(values.shape[1]):
+        ax.plot(temp, (values[:, c] - values[:, c].mean()) * scale, ".", ms=2, color=COLORS[c],
+                label="xyz"[c])
+    ax.set_xlabel("temperature, °C")
+    ax.set_ylabel(f"window estimate − mean, {unit}")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    return to_svg(fig)
+
+
+def attitude(t, euler_deg, ref_deg=None, err_deg=None, label="estimate") -> str:
+    plt = _plt()
+    rows = 4 if err_deg is not None else 3
+    fig, axes = plt.subplots(rows, 1, figsize=(10, 1.9 * rows), sharex=True)
+    names = ("roll", "pitch", "yaw")
+    for i in range(3):
+        tt, lo, hi, mean = envelope(t, euler_deg[:, i:i + 1])
+        axes[i].plot(tt, mean[:, 0], color=COLORS[2], lw=0.9, label=label)
+        if ref_deg is not None:
+            tr, _, _, mr = envelope(t, ref_deg[:, i:i + 1])
+            axes[i].plot(tr, mr[:, 0], color="k", lw=0.7, ls="--", label="reference")
+        axes[i].set_ylabel(f"{names[i]}, deg")
+        axes[i].legend(loc="upper right", fontsize=7, ncol=2)
+    if err_deg is not None:
+        tt, lo, hi, mean = envelope(t, err_deg[:, None])
+        axes[3].fill_between(tt, lo[:, 0], hi[:, 0], color="#d62728", alpha=0.3, lw=0)
+        axes[3].plot(tt, mean[:, 0], color="#d62728", lw=0.8)
+        axes[3].set_ylabel("inclination error, deg")
+    axes[-1].set_xlabel("time, s")
+    return to_svg(fig)
+
+
+def sweep_curve(values, scores, best, xlabel: str, ylabel: str) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.2, 3.4))
+    ax.plot(values, scores, "o-", ms=3)
+    i = int(np.nanargmin(scores))
+    ax.plot([values[i]], [scores[i]], "*", ms=14, color="#d62728", label=f"best {best:g}")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=8)
+    return to_svg(fig)

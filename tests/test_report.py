@@ -1,0 +1,120 @@
+"""Reports as a person sees them: the demo end to end, the HTML rendered in headless Chromium
+(screenshot not blank, every section's heading and plot there, no network requests), the CSV
+tables, and escaping of user text."""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from conftest import ROOT, run_cli
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+IN_CI = bool(os.environ.get("IMUCAL_CI"))
+needs_browser = pytest.mark.skipif(not CHROMIUM and not IN_CI,
+                                   reason="chromium not installed (CI installs it)")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--hide-scrollbars", "--disable-features=OptimizationHints,MediaRouter"]
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    t0 = time.perf_counter()
+    proc = run_cli("demo", "-o", out)
+    return out, proc, time.perf_counter() - t0
+
+
+def test_demo_writes_everything_quickly(demo):
+    out, proc, seconds = demo
+    assert seconds < 60
+    for name in ("report.html", "flight_report.csv", "summary.csv", "cal.json", "imu.yaml",
+                 "calibration.mcap", "still.mcap", "flight.mcap"):
+        assert (out / name).exists(), name
+    assert "report.html" in proc.stdout and "finished" in proc.stdout
+    html = (out / "report.html").read_text()
+    assert len(html.encode()) < 5e6
+    cal = json.loads((out / "cal.json").read_text())
+    assert cal["format"] == "imucal-calibration/1"
+    header = (out / "flight_report.csv").read_text().splitlines()[0]
+    assert header == "t,ax,ay,az,gx,gy,gz,temp,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz"
+    summary = (out / "summary.csv").read_text()
+    assert "accel_bias" in summary and "gyro_white" in summary and "best_gain" in summary
+
+
+SECTIONS = ["Session: calibration.mcap", "Raw time series", "Static intervals and pose norms",
+            "Calibration", "Allan deviation and noise parameters",
+            "Drift over time and against temperature", "Attitude (complementary)",
+            "Attitude (smoother)", "Gain sweep (complementary)"]
+
+
+def test_html_is_self_contained(demo):
+    html = (demo[0] / "report.html").read_text()
+    for s in SECTIONS:
+        assert f"<h2>{s}</h2>" in html, s
+    assert html.count("<svg") >= 11  # 3 time series, norms, 2 Allan, 2 drift, 2 attitude, sweep
+    # nothing to fetch: no external URLs in src/href/url(), no scripts, a CSP that forbids it
+    assert not re.search(r"""(src|href)\s*=\s*["'](?!#|data:)""", html)
+    assert "url(http" not in html and "<script" not in html.lower()
+    assert "default-src 'none'" in html
+
+
+@needs_browser
+def test_browser_renders_every_section(demo, tmp_path):
+    report = demo[0] / "report.html"
+    shot = tmp_path / "shot.png"
+    netlog = tmp_path / "net.json"
+    common = [CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
+    subprocess.run([*common, "--window-size=1200,12000", f"--screenshot={shot}",
+                    f"--log-net-log={netlog}", report.as_uri()], capture_output=True,
+                   timeout=120, check=True)
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("L"), dtype=float)
+    assert img.shape[0] >= 10000 and img.std() > 10  # not blank
+    # every horizontal band of the page with content has ink (plots drawn, not empty boxes)
+    bands = img[:9000].reshape(30, 300, -1).std(axis=(1, 2))
+    assert (bands > 5).sum() >= 25
+    dom = subprocess.run([*common, "--dump-dom", report.as_uri()], capture_output=True,
+                         text=True, timeout=120, check=True).stdout
+    for s in SECTIONS:
+        assert f"<h2>{s}</h2>" in dom, s
+    assert dom.count("<svg") >= 11
+    log = netlog.read_text(errors="replace")
+    urls = set(re.findall(r'"url":"([^"]+)"', log))
+    # the browser's own services (component updater …) talk to Google's hosts whatever the page
+    # is; the page's CSP (default-src 'none') would block it from doing so anyway
+    browser_own = ("googleapis.com", "google.com", "gvt1.com", "gstatic.com")
+    external = [u for u in urls if u.startswith(("http:", "https:", "ws:", "wss:"))
+                and not re.match(r"^[a-z]+://([^/]*\.)?(" + "|".join(map(re.escape, browser_own))
+                                 + r")(:|/|$)", u)]
+    assert not external, external
+
+
+def test_report_command_per_session(tmp_path):
+    logs = ROOT / "sample_logs"
+    for name, expect in (("multi_position", "Calibration"),
+                         ("static", "Allan deviation and noise parameters"),
+                         ("flight", "Gain sweep (complementary)")):
+        out = tmp_path / f"{name}.html"
+        run_cli("report", logs / f"{name}.mcap", "-o", out, "--summary", tmp_path / "s.csv")
+        html = out.read_text()
+        assert f"<h2>{expect}</h2>" in html and "<h2>Raw time series</h2>" in html
+    csv = tmp_path / "flight.csv"
+    run_cli("report", logs / "flight.mcap", "-o", csv, "--method", "quaternion")
+    assert csv.read_text().splitlines()[0].endswith("roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz")
+
+
+def test_user_text_is_escaped(tmp_path):
+    evil = tmp_path / "<script>alert(1)<!--.csv"
+    rows = "\n".join(f"{i * 0.01:.2f},0,0,9.81,0,0,0" for i in range(500))
+    evil.write_text("t,ax,ay,az,gx,gy,gz\n" + rows + "\n")
+    out = tmp_path / "r.html"
+    run_cli("report", evil, "-o", out)
+    html = out.read_text()
+    assert "<script>alert" not in html and "&lt;script&gt;alert(1)&lt;!--" in html
