@@ -37,9 +37,19 @@ def _root(
 
 
 def _register() -> None:
-    from imucal.commands import calibrate, drift, export, fuse, info, repair, report, simulate
+    from imucal.commands import (
+        calibrate,
+        capture,
+        drift,
+        export,
+        fuse,
+        info,
+        repair,
+        report,
+        simulate,
+    )
 
-    for module in (simulate, info, calibrate, drift, fuse, report, export, repair):
+    for module in (capture, simulate, info, calibrate, drift, fuse, report, export, repair):
         module.register(app)
 
 

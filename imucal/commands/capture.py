@@ -1,0 +1,140 @@
+"""`imucal capture`: record an MPU-6050 (imucal firmware, a text sketch, Linux I2C, or the
+simulator) into a session, optionally guiding a calibration capture pose by pose."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from imucal.commands.common import console, warn
+from imucal.errors import ImucalError
+
+
+def capture_cmd(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write.",
+                                         show_default=False)],
+    source: Annotated[str, typer.Option(help="serial (an Arduino over USB), i2c (Linux "
+                                        "/dev/i2c-N) or sim (the simulator, in real time).")]
+    = "serial",
+    port: Annotated[str | None, typer.Option(help="Serial device, e.g. /dev/ttyUSB0.",
+                                             show_default=False)] = None,
+    baud: Annotated[int, typer.Option(help="Serial baud rate (1000000 for 1 kHz).")] = 1_000_000,
+    fmt: Annotated[str, typer.Option("--format", help="binary (the imucal firmware) or text "
+                                     "(lines of ax ay az gx gy gz [temp] from any sketch).")]
+    = "binary",
+    rate: Annotated[float, typer.Option(help="Sample rate, Hz.")] = 100.0,
+    accel_range: Annotated[int, typer.Option(help="±g: 2, 4, 8, 16.")] = 2,
+    gyro_range: Annotated[int, typer.Option(help="±deg/s: 250, 500, 1000, 2000.")] = 250,
+    dlpf: Annotated[int, typer.Option(help="DLPF_CFG 0..6.")] = 3,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds.",
+                                                   show_default=False)] = None,
+    bus: Annotated[int, typer.Option(help="I2C bus number (i2c source).")] = 1,
+    address: Annotated[str, typer.Option(help="I2C address of the MPU-6050 (AD0 low: 0x68, "
+                                         "high: 0x69).")] = "0x68",
+    guided: Annotated[str | None, typer.Option(
+        help="six-position or multi-position: guide a calibration capture pose by pose.",
+        show_default=False)] = None,
+    poses: Annotated[int, typer.Option(help="Poses for --guided multi-position.")] = 26,
+    samples_per_pose: Annotated[int, typer.Option(help="Samples per guided pose.")] = 4000,
+    scenario: Annotated[str, typer.Option(help="sim source: the simulated scenario.")] = "static",
+    speed: Annotated[float, typer.Option(help="sim source: × real time.")] = 1.0,
+) -> None:
+    """Record an MPU-6050 into a session file, with a live display.
+
+    Ctrl-C (or SIGTERM) stops and closes a valid file; the file is flushed every second, so a
+    crash or power cut loses at most one second, and an unplugged cable ends the capture with
+    a valid file. Dropped samples are counted from the device's sample counter."""
+    from imucal import mpu6050
+    from imucal.io import capture as cap
+    from imucal.io.sources import I2CSource, SerialBinarySource, SerialTextSource, SimSource
+
+    if accel_range not in mpu6050.ACCEL_RANGES:
+        raise ImucalError(f"--accel-range must be one of {mpu6050.ACCEL_RANGES}")
+    if gyro_range not in mpu6050.GYRO_RANGES:
+        raise ImucalError(f"--gyro-range must be one of {mpu6050.GYRO_RANGES}")
+    if dlpf not in mpu6050.DLPF_TABLE:
+        raise ImucalError("--dlpf must be 0..6")
+    if guided not in (None, "six-position", "multi-position"):
+        raise ImucalError("--guided must be six-position or multi-position")
+    try:
+        addr = int(address, 0)
+    except ValueError:
+        raise ImucalError(f"--address {address!r} is not a number (0x68 or 0x69)") from None
+    if output.exists() and output.suffix.lower() != ".mcap":
+        raise ImucalError(f"{output} exists and is not a session; choose another name")
+    output.parent.mkdir(parents=True, exist_ok=True)
+
+    if source == "serial":
+        if port is None:
+            raise ImucalError("--source serial needs --port (e.g. /dev/ttyUSB0 or /dev/ttyACM0)")
+        if fmt == "binary":
+            src = SerialBinarySource(port, baud, accel_range, gyro_range, dlpf, rate, addr)
+        elif fmt == "text":
+            src = SerialTextSource(port, baud, accel_range, gyro_range, rate)
+        else:
+            raise ImucalError("--format must be binary or text")
+    elif source == "i2c":
+        src = I2CSource(bus, addr, accel_range, gyro_range, dlpf, rate)
+    elif source == "sim":
+        from imucal.io.simulator import SimSettings
+
+        src = SimSource(SimSettings(scenario=scenario, rate_hz=rate, accel_range_g=accel_range,
+                                    gyro_range_dps=gyro_range, dlpf_cfg=dlpf,
+                                    duration_s=duration + 5 if duration else None), speed)
+    else:
+        raise ImucalError("--source must be serial, i2c or sim")
+
+    stopping = {"flag": False}
+
+    def on_signal(signum, frame):
+        stopping["flag"] = True
+
+    old = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        if guided is not None:
+            stats = cap.guided(src, output, guided, poses, samples_per_pose,
+                               say=lambda s: console.print(f"[bold cyan]▶[/] {s}"),
+                               stop=lambda: stopping["flag"])
+        else:
+            stats = _record_live(cap, src, output, duration, lambda: stopping["flag"])
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    for e in dict.fromkeys(stats.events):
+        warn(e)
+    how = {"duration": "duration reached", "stopped": "stopped", "interrupted": "interrupted",
+           "done": "all poses recorded"}.get(stats.ended_by, stats.ended_by)
+    if stats.ended_by.startswith("device gone"):
+        warn(f"the device disconnected ({stats.ended_by[13:]}); the file holds everything "
+             "received before")
+    console.print(f"[green]wrote[/] {output}: {stats.samples:,} samples, {stats.dropped} "
+                  f"dropped, {stats.overflows} FIFO overflow(s), {stats.poses} pose(s); {how}")
+
+
+def _record_live(cap, src, output, duration, stop):
+    from rich.live import Live
+    from rich.table import Table
+
+    def table(s):
+        t = Table(show_header=False, box=None)
+        t.add_row("recording", str(output))
+        t.add_row("elapsed", f"{s.elapsed_s:.1f} s" + (f" / {duration:g} s" if duration else ""))
+        t.add_row("rate", f"{s.rate_hz:.1f} Hz")
+        t.add_row("samples", f"{s.samples:,}")
+        t.add_row("dropped", f"{s.dropped}")
+        t.add_row("FIFO overflows", f"{s.overflows}")
+        t.add_row("temperature", "—" if s.temperature_c is None else f"{s.temperature_c:.2f} °C")
+        t.add_row("still", "[green]yes[/]" if s.still else "[yellow]moving[/]")
+        return t
+
+    if not sys.stdout.isatty():
+        return cap.record(src, output, duration, stop)
+    with Live(table(cap.CaptureStats()), console=console, refresh_per_second=4) as live:
+        return cap.record(src, output, duration, stop, on_update=lambda s: live.update(table(s)))
+
+
+def register(app) -> None:
+    app.command("capture")(capture_cmd)

@@ -1,0 +1,259 @@
+"""Recording a source into a session: flushed at least every second, stopped cleanly by
+Ctrl-C/SIGTERM or the device vanishing, with live statistics and guided pose capture."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from imucal import mpu6050
+from imucal.io.session import Pose
+from imucal.io.session_writer import SessionWriter
+from imucal.io.sources import Chunk, DeviceGone
+
+
+@dataclass
+class CaptureStats:
+    samples: int = 0
+    dropped: int = 0
+    overflows: int = 0
+    elapsed_s: float = 0.0
+    rate_hz: float = 0.0
+    temperature_c: float | None = None
+    still: bool = False
+    device_s: float = 0.0
+    """Recorded time on the device's clock (what --duration counts)."""
+    ended_by: str = ""
+    events: list[str] = field(default_factory=list)
+    poses: int = 0
+
+
+class Recorder:
+    """Writes chunks to the session, counts gaps from the device counter, keeps the last
+    second for stillness and the rate."""
+
+    def __init__(self, path: Path, config, flush_s: float = 1.0, chunk_samples: int = 4096):
+        self.writer = SessionWriter(path, config, chunk_samples=chunk_samples)
+        self.config = config
+        self.flush_s = flush_s
+        self.last_flush = time.monotonic()
+        self.stats = CaptureStats()
+        self.last_counter: int | None = None
+        self.t0 = time.monotonic()
+        self.recent: deque[np.ndarray] = deque()
+        self.recent_n = 0
+        self.window = max(10, int(config.rate_hz or 100))
+        self.arrivals: deque[tuple[float, int]] = deque()
+        self.first_dev: int | None = None
+
+    def add(self, ch: Chunk) -> None:
+        n = len(ch.raw)
+        if ch.events:
+            self.stats.events.extend(ch.events)
+            self.stats.overflows += sum("overflow" in e.lower() for e in ch.events)
+        if n == 0:
+            return
+        ch = self._forward_only(ch)
+        n = len(ch.raw)
+        if n == 0:
+            return
+        c = ch.counter.astype(np.int64)
+        steps = np.diff(c, prepend=c[0] if self.last_counter is None else self.last_counter)
+        steps %= 1 << 32
+        if self.last_counter is None:
+            steps[0] = 1
+        self.stats.dropped += int(np.sum(np.maximum(steps - 1, 0)))
+        self.last_counter = int(c[-1])
+        self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
+        self.stats.samples += n
+        if self.first_dev is None:
+            self.first_dev = int(ch.device_time_us[0])
+        self.stats.device_s = (int(ch.device_time_us[-1]) - self.first_dev) * 1e-6
+        now = time.monotonic()
+        self.arrivals.append((now, n))
+        while self.arrivals and now - self.arrivals[0][0] > 2.0:
+            self.arrivals.popleft()
+        span = now - self.arrivals[0][0]
+        if span > 0.2:
+            self.stats.rate_hz = sum(k for _, k in list(self.arrivals)[1:]) / span
+        self.stats.temperature_c = float(mpu6050.temperature_c(float(ch.raw[-1, 3])))
+        self.recent.append(ch.raw)
+        self.recent_n += n
+        while self.recent_n - len(self.recent[0]) >= self.window:
+            self.recent_n -= len(self.recent.popleft())
+        self.stats.still = self.is_still()
+        if now - self.last_flush >= self.flush_s:
+            self.writer.flush(sync=True)
+            self.last_flush = now
+        self.stats.elapsed_s = now - self.t0
+
+    def _forward_only(self, ch: Chunk) -> Chunk:
+        """Drop samples whose counter does not move forward (a frame the link duplicated)."""
+        c = ch.counter.astype(np.int64)
+        prev = self.last_counter
+        keep = np.ones(len(c), bool)
+        for i in range(len(c)):  # one comparison a sample; duplicates are rare
+            if prev is not None and not 0 < (c[i] - prev) % (1 << 32) < (1 << 31):
+                keep[i] = False
+            else:
+                prev = c[i]
+        if keep.all():
+            return ch
+        self.stats.events.append("duplicated frames from the link were dropped")
+        return Chunk(ch.raw[keep], ch.counter[keep], ch.device_time_us[keep],
+                     ch.log_time_ns[keep], ch.events)
+
+    def last(self, n: int) -> np.ndarray:
+        if not self.recent:
+            return np.zeros((0, 7), np.int16)
+        return np.concatenate(list(self.recent))[-n:]
+
+    def is_still(self) -> bool:
+        """The last second: accelerometer σ below 0.05 m/s² and gyro σ below 1 deg/s."""
+        r = self.last(self.window)
+        if len(r) < self.window // 2:
+            return False
+        a = r[:, 0:3] * self.config.accel_scale
+        g = r[:, 4:7] * self.config.gyro_scale
+        return bool(np.linalg.norm(a.std(axis=0)) < 0.05 and
+                    np.linalg.norm(g.std(axis=0)) < np.radians(1.0))
+
+    def pose(self, pose: Pose) -> None:
+        self.writer.write_pose(pose, time.time_ns())
+        self.stats.poses += 1
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def record(source, path: Path, duration: float | None = None,
+           stop: Callable[[], bool] = lambda: False,
+           on_update: Callable[[CaptureStats], None] | None = None,
+           flush_s: float = 1.0) -> CaptureStats:
+    """Record until ``duration`` (s), ``stop()`` or the device ends; the file is always closed
+    valid. Returns the statistics (``ended_by`` says why it stopped)."""
+    rec = Recorder(path, source.config, flush_s)
+    try:
+        while True:
+            if stop():
+                rec.stats.ended_by = "stopped"
+                break
+            if duration is not None and rec.stats.device_s >= duration:
+                rec.stats.ended_by = "duration"
+                break
+            try:
+                ch = source.read(0.1)
+            except DeviceGone as exc:
+                rec.stats.ended_by = f"device gone: {exc}"
+                break
+            if ch is not None:
+                rec.add(ch)
+            else:
+                rec.stats.elapsed_s = time.monotonic() - rec.t0
+            if on_update is not None:
+                on_update(rec.stats)
+    except KeyboardInterrupt:
+        rec.stats.ended_by = "interrupted"
+    finally:
+        source.close()
+        rec.close()
+    return rec.stats
+
+
+SIX = [("z up", (0, 0, 1)), ("z down", (0, 0, -1)), ("x up", (1, 0, 0)), ("x down", (-1, 0, 0)),
+       ("y up", (0, 1, 0)), ("y down", (0, -1, 0))]
+
+
+def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
+           say: Callable[[str], None], stop: Callable[[], bool] = lambda: False,
+           still_timeout_s: float = 120.0, repeat_deg: float = 20.0) -> CaptureStats:
+    """Guided pose capture: tell the user how to place the sensor, wait until it is still,
+    record ``samples_per_pose`` samples, check it stayed still and is a new orientation, and
+    annotate the pose. ``say`` shows instructions (the console, or a test script)."""
+    from imucal.algo.six_position import orientation_of
+
+    rec = Recorder(path, source.config)
+    plan = SIX if mode == "six-position" else [(f"pose {i + 1}", None) for i in range(poses)]
+    ups: list[np.ndarray] = []
+    k = 0
+    try:
+        say("Hold still for the initial still period.")
+        _collect(source, rec, int(5 * source.config.rate_hz), stop)
+        while k < len(plan):
+            label, expect = plan[k]
+            if expect is not None:
+                say(f"Pose {k + 1}/{len(plan)}: place the sensor with its {label} "
+                    f"(the {label.split()[0]} axis pointing {label.split()[1]}), then keep it "
+                    "still.")
+            else:
+                say(f"Pose {k + 1}/{len(plan)}: turn the sensor to a new orientation, different "
+                    "from the last ones, and keep it still.")
+            if not _wait_still(source, rec, still_timeout_s, stop):
+                rec.stats.ended_by = "stopped" if stop() else "timeout waiting for stillness"
+                break
+            start = rec.last_counter + 1 if rec.last_counter is not None else 0
+            got = _collect(source, rec, samples_per_pose, stop)
+            stop_counter = rec.last_counter
+            if got < samples_per_pose:
+                rec.stats.ended_by = "stopped"
+                break
+            block = rec.last(samples_per_pose)
+            a = block[:, 0:3] * rec.config.accel_scale
+            g = block[:, 4:7] * rec.config.gyro_scale
+            if np.linalg.norm(a.std(axis=0)) > 0.1 or np.linalg.norm(g.std(axis=0)) > \
+                    np.radians(2.0):
+                say("The sensor moved during the pose: hold it still; repeating this pose.")
+                continue
+            up = a.mean(axis=0) / np.linalg.norm(a.mean(axis=0))
+            if expect is not None and orientation_of(a.mean(axis=0)) != label:
+                got_label = orientation_of(a.mean(axis=0)) or "tilted"
+                say(f"Expected {label}, but the sensor is {got_label}: repeating this pose.")
+                continue
+            close = [j for j, u in enumerate(ups)
+                     if np.degrees(np.arccos(np.clip(u @ up, -1, 1))) < repeat_deg]
+            if expect is None and close:
+                say(f"This orientation repeats pose {close[0] + 1} (within {repeat_deg:g}°): "
+                    "choose a different one; repeating this pose.")
+                continue
+            rec.pose(Pose(k, int(start), int(stop_counter), label,
+                          list(expect) if expect is not None else None))
+            ups.append(up)
+            say(f"Pose {k + 1} recorded.")
+            k += 1
+        else:
+            rec.stats.ended_by = "done"
+            say("All poses recorded.")
+    except DeviceGone as exc:
+        rec.stats.ended_by = f"device gone: {exc}"
+    except KeyboardInterrupt:
+        rec.stats.ended_by = "interrupted"
+    finally:
+        source.close()
+        rec.close()
+    return rec.stats
+
+
+def _collect(source, rec: Recorder, n: int, stop) -> int:
+    got = 0
+    while got < n and not stop():
+        ch = source.read(0.1)
+        if ch is not None:
+            rec.add(ch)
+            got += len(ch.raw)
+    return got
+
+
+def _wait_still(source, rec: Recorder, timeout: float, stop) -> bool:
+    t0 = time.monotonic()
+    # let a new second of data arrive before judging
+    _collect(source, rec, rec.window, stop)
+    while time.monotonic() - t0 < timeout and not stop():
+        if rec.is_still():
+            return True
+        _collect(source, rec, max(1, rec.window // 4), stop)
+    return rec.is_still()

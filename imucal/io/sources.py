@@ -1,0 +1,345 @@
+"""Sample sources for `imucal capture`: the imucal firmware over serial (binary frames), a
+sketch printing text lines, an MPU-6050 on Linux I2C, and the simulator in real time."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from imucal import mpu6050
+from imucal.errors import ImucalError
+from imucal.io import serial_protocol as sp
+from imucal.io.session import SensorConfig
+
+
+class DeviceGone(Exception):
+    """The device vanished (USB unplugged, port closed): end the capture cleanly."""
+
+
+@dataclass
+class Chunk:
+    raw: np.ndarray
+    counter: np.ndarray
+    device_time_us: np.ndarray
+    log_time_ns: np.ndarray
+    events: list[str] = field(default_factory=list)
+
+
+def _now_ns() -> int:
+    return time.time_ns()
+
+
+class _Unwrap32:
+    """u32 device counters/timestamps → monotonically continued u64."""
+
+    def __init__(self) -> None:
+        self.last = None
+        self.base = 0
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        v = v.astype(np.int64)
+        if v.size == 0:
+            return v
+        out = np.empty_like(v)
+        prev = self.last
+        steps = np.diff(v, prepend=v[0] if prev is None else prev)
+        wraps = np.cumsum(steps < -(1 << 31))
+        out[:] = v + self.base + (wraps << 32)
+        self.base += int(wraps[-1]) << 32
+        self.last = int(v[-1])
+        return out
+
+
+class SerialBinarySource:
+    """The imucal firmware over a serial port (``port`` is a pyserial object or a path)."""
+
+    def __init__(self, port, baud: int, accel_range_g: int, gyro_range_dps: int, dlpf: int,
+                 rate_hz: float, address: int = mpu6050.DEFAULT_ADDRESS,
+                 handshake_timeout: float = 3.0) -> None:
+        import serial
+
+        self.ser = port if not isinstance(port, str) else _open(port, baud)
+        self.decoder = sp.FrameDecoder()
+        self.overflows = 0
+        self.lost = 0
+        div = mpu6050.divider_for_rate(rate_hz, dlpf)
+        try:
+            self.ser.reset_input_buffer()
+            self.ser.write(b"STOP\nHELLO\n" + f"CFG {accel_range_g} {gyro_range_dps} {dlpf} "
+                           f"{div} {address}\n".encode() + b"START\n")
+            self.ser.flush()
+        except (serial.SerialException, OSError) as exc:
+            raise ImucalError(f"cannot write to {self.ser.port}: {exc}") from None
+        deadline = time.monotonic() + handshake_timeout
+        reply = None
+        self._pending: list[Chunk] = []
+        self._dev = _Unwrap32()
+        self._cnt = _Unwrap32()
+        while reply is None and time.monotonic() < deadline:
+            try:
+                data = self.ser.read(max(1, self.ser.in_waiting or 1))
+            except (serial.SerialException, OSError) as exc:
+                raise ImucalError(f"{self.ser.port} disconnected during the handshake ({exc})"
+                                  ) from None
+            dec = self.decoder.feed(data)
+            for ftype, payload in dec.other:
+                if ftype == sp.T_CONFIG:
+                    reply = sp.ConfigReply.decode(payload)
+            if len(dec.counter) and reply is not None:
+                self._pending.append(self._chunk(dec))
+        if reply is None:
+            raise ImucalError(f"no answer from the imucal firmware on {self.ser.port} at {baud} "
+                              "baud within 3 s; is it flashed (docs/serial-protocol.md), is the "
+                              "baud rate right? For another sketch's text output use "
+                              "--format text")
+        if reply.who_am_i not in (0x68, 0x69, 0x72):
+            raise ImucalError(f"the firmware reports WHO_AM_I = {hex(reply.who_am_i)}: not an "
+                              "MPU-6050, or not wired (check SDA/SCL and --address)")
+        self.config = SensorConfig(
+            accel_range_g=reply.accel_range_g, gyro_range_dps=reply.gyro_range_dps,
+            dlpf_cfg=reply.dlpf, smplrt_div=reply.smplrt_div,
+            rate_hz=mpu6050.sample_rate_hz(reply.dlpf, reply.smplrt_div),
+            i2c_address=reply.address, source="serial",
+            firmware_version=reply.version, host=_hostname(),
+            start_time=_iso_now())
+        self.reply = reply
+
+    def _chunk(self, dec: sp.Decoded) -> Chunk:
+        events = []
+        for ftype, payload in dec.other:
+            if ftype == sp.T_STATUS:
+                st = sp.Status.decode(payload)
+                if st.fifo_overflows > self.overflows:
+                    events.append(f"FIFO overflow on the device ({st.samples_lost} samples lost "
+                                  "so far)")
+                self.overflows, self.lost = st.fifo_overflows, st.samples_lost
+        n = len(dec.counter)
+        return Chunk(dec.raw, self._cnt(dec.counter).astype(np.uint64).astype(np.uint32),
+                     self._dev(dec.t_us).astype(np.uint64),
+                     np.full(n, _now_ns(), np.uint64), events)
+
+    def read(self, timeout: float = 0.1) -> Chunk | None:
+        import serial
+
+        if self._pending:
+            return self._pending.pop(0)
+        try:
+            self.ser.timeout = timeout
+            data = self.ser.read(max(1, self.ser.in_waiting))
+        except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+            raise DeviceGone(str(exc)) from None
+        if not data:
+            return None
+        return self._chunk(self.decoder.feed(data))
+
+    def close(self) -> None:
+        try:
+            self.ser.write(b"STOP\n")
+            self.ser.close()
+        except Exception:  # noqa: BLE001 - the port may already be gone
+            pass
+
+
+class SerialTextSource:
+    """Lines of 6 or 7 integers (ax ay az gx gy gz [temp]) from any sketch; the user states the
+    ranges and rate; counter and timestamps are the host's."""
+
+    def __init__(self, port, baud: int, accel_range_g: int, gyro_range_dps: int,
+                 rate_hz: float) -> None:
+        self.ser = port if not isinstance(port, str) else _open(port, baud)
+        self.n = 0
+        self.partial = b""
+        self.bad_lines = 0
+        self.config = SensorConfig(accel_range_g=accel_range_g, gyro_range_dps=gyro_range_dps,
+                                   dlpf_cfg=-1, smplrt_div=0, rate_hz=rate_hz,
+                                   source="serial-text", host=_hostname(), start_time=_iso_now(),
+                                   note="text lines; counter and time from the host")
+        self.t0 = time.monotonic_ns()
+
+    def read(self, timeout: float = 0.1) -> Chunk | None:
+        import serial
+
+        try:
+            self.ser.timeout = timeout
+            data = self.ser.read(max(1, self.ser.in_waiting))
+        except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+            raise DeviceGone(str(exc)) from None
+        if not data:
+            return None
+        lines = (self.partial + data).split(b"\n")
+        self.partial = lines.pop()
+        rows = []
+        for ln in lines:
+            v = sp.parse_text_line(ln.decode("ascii", "replace"))
+            if v is None:
+                self.bad_lines += 1 if ln.strip() else 0
+                continue
+            rows.append(v)
+        if not rows:
+            return None
+        n = len(rows)
+        raw = np.zeros((n, 7), np.int16)
+        a = np.array(rows, dtype=np.int64)
+        raw[:, 0:3] = a[:, 0:3]
+        raw[:, 4:7] = a[:, 3:6]
+        if a.shape[1] == 7:
+            raw[:, 3] = a[:, 6]
+        else:  # no temperature column: 25 °C
+            raw[:, 3] = int(round((25.0 - mpu6050.TEMP_OFFSET_C) * mpu6050.TEMP_SENSITIVITY))
+        counter = np.arange(self.n, self.n + n, dtype=np.uint64).astype(np.uint32)
+        self.n += n
+        now = time.monotonic_ns()
+        dev = np.full(n, (now - self.t0) // 1000, np.uint64)
+        return Chunk(raw, counter, dev, np.full(n, _now_ns(), np.uint64))
+
+    def close(self) -> None:
+        try:
+            self.ser.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+class I2CSource:
+    """An MPU-6050 on a Linux I2C bus (smbus2), FIFO read in bursts."""
+
+    def __init__(self, bus, address: int, accel_range_g: int, gyro_range_dps: int, dlpf: int,
+                 rate_hz: float) -> None:
+        from imucal.io.mpu6050_i2c import Mpu6050
+
+        if isinstance(bus, int):
+            try:
+                from smbus2 import SMBus
+
+                bus = SMBus(bus)
+            except (OSError, FileNotFoundError) as exc:
+                raise ImucalError(f"cannot open /dev/i2c-{bus} ({exc}); enable I2C "
+                                  "(raspi-config) and check --bus") from None
+        self.dev = Mpu6050(bus, address)
+        who = self.dev.check()
+        div = mpu6050.divider_for_rate(rate_hz, dlpf)
+        self.dev.configure(accel_range_g, gyro_range_dps, dlpf, div)
+        self.rate = mpu6050.sample_rate_hz(dlpf, div)
+        self.config = SensorConfig(accel_range_g=accel_range_g, gyro_range_dps=gyro_range_dps,
+                                   dlpf_cfg=dlpf, smplrt_div=div, rate_hz=self.rate,
+                                   i2c_address=address, source="i2c", host=_hostname(),
+                                   start_time=_iso_now(), firmware_version=f"WHO_AM_I {hex(who)}")
+        self.count = 0
+        self.started = False
+        self.t0 = time.monotonic_ns()
+        self.last_ns = self.t0
+
+    def read(self, timeout: float = 0.1) -> Chunk | None:
+        if not self.started:  # start with an empty FIFO: set-up time is not a loss
+            self.dev.reset_fifo()
+            self.started = True
+            self.t0 = self.last_ns = time.monotonic_ns()
+        time.sleep(min(timeout, 0.02))
+        try:
+            raw, overflow = self.dev.read_fifo()
+        except OSError as exc:
+            raise DeviceGone(str(exc)) from None
+        now = time.monotonic_ns()
+        events = []
+        if overflow:  # everything since the last read is lost: count it from elapsed time
+            lost = max(1, int(round((now - self.last_ns) * 1e-9 * self.rate)))
+            self.count += lost
+            events.append(f"FIFO overflow: about {lost} samples lost")
+            self.last_ns = now
+            return Chunk(np.zeros((0, 7), np.int16), np.zeros(0, np.uint32),
+                         np.zeros(0, np.uint64), np.zeros(0, np.uint64), events)
+        n = len(raw)
+        if n == 0:
+            return None
+        counter = (self.count + np.arange(n)).astype(np.uint64).astype(np.uint32)
+        self.count += n
+        period_us = 1e6 / self.rate
+        dev = ((now - self.t0) / 1000.0 - period_us * (n - 1 - np.arange(n))).astype(np.uint64)
+        self.last_ns = now
+        return Chunk(raw, counter, dev, np.full(n, _now_ns(), np.uint64), events)
+
+    def close(self) -> None:
+        try:
+            self.dev.bus.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+class SimSource:
+    """The simulator streamed in real time (``speed`` × real time)."""
+
+    def __init__(self, settings, speed: float = 1.0) -> None:
+        from imucal.io.simulator import simulate
+
+        self.sim = simulate(settings)
+        self.config = self.sim.config
+        self.config.source = "sim"
+        self.blocks = self.sim.blocks()
+        self.buf: list = []
+        self.speed = speed
+        self.t_start = time.monotonic()
+        self.done = False
+        self.poses = self.sim.pose_annotations()
+
+    def read(self, timeout: float = 0.1) -> Chunk | None:
+        elapsed = (time.monotonic() - self.t_start) * self.speed
+        while not self.buf or self.buf[-1].t[-1] < elapsed:
+            b = next(self.blocks, None)
+            if b is None:
+                self.done = True
+                break
+            self.buf.append(b)
+        if not self.buf:
+            raise DeviceGone("the simulated recording ended")
+        cat = self.buf if len(self.buf) == 1 else self.buf
+        out = []
+        keep = []
+        for b in cat:
+            sel = b.t <= elapsed
+            if sel.any():
+                out.append((b.raw[sel], b.counter[sel], b.device_time_us[sel], b.log_time_ns[sel]))
+            if (~sel).any():
+                keep.append(_slice_block(b, ~sel))
+        self.buf = keep
+        if not out:
+            time.sleep(min(timeout, 0.01))
+            if self.done and not self.buf:
+                raise DeviceGone("the simulated recording ended")
+            return None
+        return Chunk(*(np.concatenate([o[i] for o in out]) for i in range(4)))
+
+    def close(self) -> None:
+        pass
+
+
+def _slice_block(b, sel):
+    from imucal.io.simulator import SimBlock
+
+    return SimBlock(b.raw[sel], b.counter[sel], b.device_time_us[sel], b.log_time_ns[sel],
+                    b.q[sel], b.omega[sel], b.t[sel])
+
+
+def _open(path: str, baud: int):
+    import serial
+
+    try:
+        return serial.Serial(path, baudrate=baud, timeout=0.1)
+    except (serial.SerialException, OSError) as exc:
+        raise ImucalError(f"cannot open {path}: {exc}. Is the Arduino plugged in, is the port "
+                          "right (ls /dev/ttyUSB* /dev/ttyACM*), and may you use it (dialout "
+                          "group)?") from None
+
+
+def _hostname() -> str:
+    import socket
+
+    return socket.gethostname()
+
+
+def _iso_now() -> str:
+    from datetime import datetime, timezone
+
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
