@@ -26,7 +26,7 @@ static bool running = false;
 static uint32_t counter = 0;
 static uint32_t overflows = 0;
 static uint32_t lost = 0;
-static uint32_t lastReadUs = 0;
+static uint32_t lastGoodUs = 0;  // time of the newest sample sent
 static char line[48];
 static uint8_t lineLen = 0;
 
@@ -96,7 +96,6 @@ static void configure() {
   writeReg(REG_GYRO_CONFIG, fsSel(gyroRange) << 3);
   writeReg(REG_ACCEL_CONFIG, afsSel(accelRange) << 3);
   resetFifo();
-  lastReadUs = micros();
 }
 
 static void sendConfig() {
@@ -142,7 +141,7 @@ static void command(char *s) {
     sendConfig();
   } else if (strncmp(s, "START", 5) == 0) {
     resetFifo();
-    lastReadUs = micros();
+    lastGoodUs = micros();
     running = true;
   } else if (strncmp(s, "STOP", 4) == 0) {
     running = false;
@@ -162,36 +161,49 @@ static void readCommands() {
   }
 }
 
+static const uint8_t BURST = 16;  // samples read before they are checked and sent (224 bytes)
+static uint8_t burst[BURST][SAMPLE_BYTES];
+
+static void overflowed(uint32_t now) {
+  // The FIFO overflowed: its contents may be misaligned (1024 is not a multiple of 14), so all
+  // of it is dropped. Every sample since the last one sent is lost; the counter skips them.
+  uint32_t missed = (now - lastGoodUs + periodUs() / 2) / periodUs();
+  if (missed == 0) missed = 1;
+  overflows++;
+  lost += missed;
+  counter += missed;
+  resetFifo();
+  lastGoodUs = now;
+  sendStatus();
+}
+
 static void readFifo() {
   uint32_t now = micros();
-  if (readReg(REG_INT_STATUS) & 0x10) {  // FIFO_OFLOW_INT: samples were overwritten
-    uint32_t missed = (now - lastReadUs) / periodUs();
-    if (missed == 0) missed = 1;
-    overflows++;
-    lost += missed;
-    counter += missed;  // the host sees the gap in the counter
-    resetFifo();
-    lastReadUs = now;
-    sendStatus();
-    return;
-  }
   uint8_t cnt[2];
   if (readBytes(REG_FIFO_COUNTH, 2, cnt) != 2) return;
-  uint16_t n = (((uint16_t)cnt[0] << 8) | cnt[1]) / SAMPLE_BYTES;
+  uint16_t total = (((uint16_t)cnt[0] << 8) | cnt[1]) / SAMPLE_BYTES;
+  uint8_t n = total > BURST ? BURST : (uint8_t)total;
+  for (uint8_t i = 0; i < n; i++) {
+    if (readBytes(REG_FIFO_R_W, SAMPLE_BYTES, burst[i]) != SAMPLE_BYTES) return;
+  }
+  // checked after reading: an overflow during the burst would have shifted what was read
+  if (readReg(REG_INT_STATUS) & 0x10) {
+    overflowed(now);
+    return;
+  }
   uint32_t period = periodUs();
-  for (uint16_t i = 0; i < n; i++) {
-    uint8_t s[SAMPLE_BYTES];
-    if (readBytes(REG_FIFO_R_W, SAMPLE_BYTES, s) != SAMPLE_BYTES) return;
+  for (uint8_t i = 0; i < n; i++) {
     uint8_t p[22];
+    uint32_t t = now - (uint32_t)(total - 1 - i) * period;  // the sample's time, from its place
     put32(p, counter++);
-    put32(p + 4, now - (uint32_t)(n - 1 - i) * period);  // the sample's time, from its place
-    for (uint8_t k = 0; k < 7; k++) {                     // big-endian registers → little-endian
-      p[8 + 2 * k] = s[2 * k + 1];
-      p[9 + 2 * k] = s[2 * k];
+    put32(p + 4, t);
+    for (uint8_t k = 0; k < 7; k++) {  // big-endian registers → little-endian
+      p[8 + 2 * k] = burst[i][2 * k + 1];
+      p[9 + 2 * k] = burst[i][2 * k];
     }
     sendFrame(T_SAMPLE, p, 22);
+    lastGoodUs = t;
   }
-  lastReadUs = now;
 }
 
 void setup() {

@@ -67,7 +67,7 @@ class SerialBinarySource:
         div = mpu6050.divider_for_rate(rate_hz, dlpf)
         try:
             self.ser.reset_input_buffer()
-            self.ser.write(b"STOP\nHELLO\n" + f"CFG {accel_range_g} {gyro_range_dps} {dlpf} "
+            self.ser.write(b"STOP\n" + f"CFG {accel_range_g} {gyro_range_dps} {dlpf} "
                            f"{div} {address}\n".encode() + b"START\n")
             self.ser.flush()
         except (serial.SerialException, OSError) as exc:
@@ -126,7 +126,8 @@ class SerialBinarySource:
         if self._pending:
             return self._pending.pop(0)
         try:
-            self.ser.timeout = timeout
+            if self.ser.timeout != timeout:  # changing it reconfigures the port: only if needed
+                self.ser.timeout = timeout
             data = self.ser.read(max(1, self.ser.in_waiting))
         except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
             raise DeviceGone(str(exc)) from None
@@ -162,7 +163,8 @@ class SerialTextSource:
         import serial
 
         try:
-            self.ser.timeout = timeout
+            if self.ser.timeout != timeout:
+                self.ser.timeout = timeout
             data = self.ser.read(max(1, self.ser.in_waiting))
         except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
             raise DeviceGone(str(exc)) from None
