@@ -17,7 +17,6 @@ import numpy as np
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
-from imucal.algo.gyro_calibration import fit_gyro_rotations
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 G = 9.81
@@ -103,16 +102,10 @@ def imu_tk() -> None:
     acc = np.loadtxt(d / "xsens_acc.mat")
     gyr = np.loadtxt(d / "xsens_gyro.mat")
     t, x, g = acc[:, 0], acc[:, 1:], gyr[:, 1:]
-    vn = si.variance_norm(x, 101)
-    base = si.initial_variance_norm(x, 5000)
-    rows = []
-    for k in range(2, 11):
-        ivs = [iv for iv in si.detect(vn, k * base, 101) if iv.end - iv.start >= 100]
-        f100 = mp.fit(np.concatenate([x[iv.start:iv.start + 100] for iv in ivs]), 9.81744)
-        fall = mp.fit(np.concatenate([x[iv.start:iv.end] for iv in ivs]), 9.81744)
-        rows.append((k, ivs, f100, fall))
-    k, ivs, fit, _ = min(rows, key=lambda r: r[2].cost)
-    u = mp.upper_factor(fit.matrix.T @ fit.matrix)
+    from imucal.algo.imu_tk import imu_tk as imu_tk_procedure
+
+    r = imu_tk_procedure(t, x, g)
+    k, ivs, fit, u = r.multiplier, r.intervals, r.fit, r.upper
     print("\nimu_tk xsens data, imu_tk's settings (summed cost, first 100 samples per interval):")
     print(f"  multiplier {k}, {len(ivs)} intervals, cost ½Σr² = {fit.cost:.7f}, bias "
           f"{np.round(fit.bias, 2).tolist()} counts, inverse scales "
@@ -123,15 +116,16 @@ def imu_tk() -> None:
     norms = [np.linalg.norm(cal[iv.start:iv.end].mean(0)) for iv in ivs]
     print(f"  static norm σ across poses after calibration: {np.std(norms):.2e} m/s² "
           "(reference ≈ 1.1e-3)")
-    gb = g[:5001].mean(axis=0)
-    ups = np.array([cal[iv.start:iv.end + 1].mean(0) for iv in ivs])
-    ups /= np.linalg.norm(ups, axis=1, keepdims=True)
-    trans = [(int(np.searchsorted(t, t[a.end])), int(np.searchsorted(t, t[b.start])) - 1)
-             for a, b in zip(ivs[:-1], ivs[1:], strict=True)]
-    gf = fit_gyro_rotations(g / 6258.0, t, gb / 6258.0, trans, ups[:-1], ups[1:])
-    print(f"  gyro bias {np.round(gb, 2).tolist()} counts (reference [32777.14, 32459.81, "
-          f"32511.84]); inverse scales {np.round(1 / np.diag(gf.matrix / 6258.0)).tolist()} "
-          "(reference ≈ 4778 / 4764 / 4774)")
+    print(f"  gyro bias {np.round(r.gyro_bias, 2).tolist()} counts (reference [32777.14, "
+          f"32459.81, 32511.84]); inverse scales {np.round(1 / np.diag(r.gyro.matrix)).tolist()}"
+          " (reference ≈ 4778 / 4764 / 4774)")
+    vn = si.variance_norm(x, 101)
+    base = si.initial_variance_norm(x, 5000)
+    rows = []
+    for m in range(2, 11):
+        cand = [iv for iv in si.detect(vn, m * base, 101) if iv.end - iv.start >= 100]
+        rows.append((m, cand, None, mp.fit(np.concatenate([x[iv.start:iv.end] for iv in cand]),
+                                           9.81744)))
     # imucal's defaults: every still sample, multiplier by the lowest residual per sample
     k2, ivs2, _, fall = min(rows, key=lambda r: r[3].residual_rms)
     u2 = mp.upper_factor(fall.matrix.T @ fall.matrix)

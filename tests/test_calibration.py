@@ -13,7 +13,7 @@ from conftest import SHARED_DATA, assert_one_line_error, run_cli
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
-from imucal.algo.gyro_calibration import earth_rate_sensor, fit_gyro_rotations
+from imucal.algo.gyro_calibration import earth_rate_sensor
 from imucal.algo.integration import integrate_segments, integrate_segments_reference
 from imucal.algo.sensor_model import NoiseSettings
 from imucal.analysis.calibrate import CalibrationSettings, calibrate, i2cdevlib_offsets
@@ -239,33 +239,17 @@ def test_cramer_rao_bound_is_reached():
 
 @needs_shared
 def test_reproduces_imu_tk_reference():
+    from imucal.algo.imu_tk import imu_tk
+
     acc = np.loadtxt(XSENS / "xsens_acc.mat")
     gyr = np.loadtxt(XSENS / "xsens_gyro.mat")
-    t, x, g = acc[:, 0], acc[:, 1:], gyr[:, 1:]
-    vn = si.variance_norm(x, 101)
-    base = si.initial_variance_norm(x, 5000)
-    best = None
-    for k in range(2, 11):
-        valid = [iv for iv in si.detect(vn, k * base, 101) if iv.end - iv.start >= 100]
-        fit = mp.fit(np.concatenate([x[iv.start:iv.start + 100] for iv in valid]), 9.81744)
-        if best is None or fit.cost < best[1].cost:
-            best = (k, fit, valid)
-    k, fit, valid = best
-    assert k == 6 and len(valid) == 38
-    assert f"{fit.cost:.7f}" == "0.1201312"
-    assert np.allclose(fit.bias, [33124.18, 33275.18, 32364.42], atol=0.005)
-    u = mp.upper_factor(fit.matrix.T @ fit.matrix)  # imu_tk's T·K (upper-triangular) form
-    assert np.allclose(1 / np.diag(u), [414.5, 412.0, 414.6], atol=0.06)
-    # gyro: bias from the initial 50 s, then rotations between the poses in imu_tk's frame
-    gb = g[:5001].mean(axis=0)
-    assert np.allclose(gb, [32777.14, 32459.81, 32511.84], atol=0.005)
-    cal = (x - fit.bias) @ u.T
-    ups = np.array([cal[iv.start:iv.end + 1].mean(0) for iv in valid])
-    ups /= np.linalg.norm(ups, axis=1, keepdims=True)
-    trans = [(int(np.searchsorted(t, t[a.end])), int(np.searchsorted(t, t[b.start])) - 1)
-             for a, b in zip(valid[:-1], valid[1:], strict=True)]
-    gf = fit_gyro_rotations(g / 6258.0, t, gb / 6258.0, trans, ups[:-1], ups[1:])
-    assert np.allclose(1 / np.diag(gf.matrix / 6258.0), [4778, 4764, 4774], atol=1.0)
+    r = imu_tk(acc[:, 0], acc[:, 1:], gyr[:, 1:])
+    assert r.multiplier == 6 and len(r.intervals) == 38
+    assert f"{r.fit.cost:.7f}" == "0.1201312"
+    assert np.allclose(r.fit.bias, [33124.18, 33275.18, 32364.42], atol=0.005)
+    assert np.allclose(1 / np.diag(r.upper), [414.5, 412.0, 414.6], atol=0.06)
+    assert np.allclose(r.gyro_bias, [32777.14, 32459.81, 32511.84], atol=0.005)
+    assert np.allclose(1 / np.diag(r.gyro.matrix), [4778, 4764, 4774], atol=1.0)
 
 
 @needs_shared

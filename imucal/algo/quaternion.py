@@ -131,33 +131,16 @@ def slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 def integrate(q0: np.ndarray, omega: np.ndarray, dt: np.ndarray) -> np.ndarray:
     """Integrate body rates: q[k+1] = q[k] ⊗ exp(ω[k]·dt[k]) (exact for a rate constant over
-    each step). ``omega`` N×3 rad/s in the sensor frame, ``dt`` N-1 or scalar s; returns N×4."""
+    each step). ``omega`` N×3 rad/s in the sensor frame, ``dt`` N-1 or scalar s; returns N×4.
+    (The compiled strapdown kernel, with each step's rate at the step's start.)"""
+    from imucal.algo.attitude.gyro_integration import strapdown
+
     omega = np.asarray(omega, dtype=float)
     n = len(omega)
     dt = np.broadcast_to(np.asarray(dt, dtype=float), (n - 1,))
-    steps = from_rotvec(omega[:-1] * dt[:, None])
-    out = np.empty((n, 4))
-    out[0] = normalize(q0)
-    # A product of N quaternions is a scan; done in blocks by repeated doubling would be
-    # parallel, but the plain recursion is exact and runs at numpy speed per step group.
-    q = out[0]
-    for k in range(n - 1):
-        q = _mul1(q, steps[k])
-        out[k + 1] = q
-    return normalize(out)
-
-
-def _mul1(p, q):
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return np.array(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ]
-    )
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    shifted = np.vstack([omega[:1], omega[:-1]])  # the reading covering the step ending at k
+    return strapdown(shifted, t, normalize(q0))
 
 
 def inclination_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:

@@ -96,3 +96,15 @@ def _plain(v):
 
 def warn(message: str) -> None:
     err_console.print(f"[yellow]warning:[/] {message}", soft_wrap=True)
+
+
+def load_reference(data: ImuData, reference: Path | None):
+    """Ground truth on the data's samples: a reference CSV (t, qw, qx, qy, qz) when given,
+    else the session's own truth (simulated sessions), else None."""
+    from imucal.analysis.fuse import reference_on
+    from imucal.io.csv_io import read_reference_csv
+
+    if reference is None:
+        return reference_on(data)
+    t_ref, q_ref = read_reference_csv(reference)
+    return reference_on(data, t_ref, q_ref)

@@ -20,6 +20,7 @@ from imucal.commands.common import (
     JsonFlag,
     console,
     load_input,
+    load_reference,
     print_json,
     warn,
 )
@@ -33,16 +34,6 @@ Method = Annotated[str, typer.Option(
 Reference = Annotated[Path | None, typer.Option(
     "--reference", help="Ground truth CSV (t, qw, qx, qy, qz) to score against; simulated "
     "sessions carry their own.", show_default=False)]
-
-
-def _load_reference(data, reference: Path | None):
-    from imucal.analysis.fuse import reference_on
-    from imucal.io.csv_io import read_reference_csv
-
-    if reference is None:
-        return reference_on(data)
-    t_ref, q_ref = read_reference_csv(reference)
-    return reference_on(data, t_ref, q_ref)
 
 
 def fuse_cmd(
@@ -92,7 +83,7 @@ def fuse_cmd(
 
         raise ImucalError("--form must be vector or euler")
     result = fuse(data, settings)
-    q_true = _load_reference(data, reference)
+    q_true = load_reference(data, reference)
     rmse = inclination_rmse_deg(result.q, q_true) if q_true is not None else None
     if output is not None:
         write_attitude_csv(output, data.t, result.q)
@@ -160,7 +151,7 @@ def sweep_cmd(
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
     values = parse_range({"complementary": gains, "compensation": time_constants,
                           "quaternion": taus}.get(method, gains))
-    q_true = _load_reference(data, reference)
+    q_true = load_reference(data, reference)
     res = sweep(data, method, values, q_true, FuseSettings(order=order))
     obj = {"method": method, "gains": res.values.tolist(),
            "inclination_rmse_deg": res.scores.tolist(), "best_gain": res.best,

@@ -48,7 +48,7 @@ def report_cmd(
     intervals and pose norms, calibration with 1σ, Allan deviation and noise, drift over time
     and temperature, attitude against the reference, and the gain sweep."""
     from imucal.analysis.fuse import FuseResult
-    from imucal.commands.common import load_input
+    from imucal.commands.common import load_input, load_reference
     from imucal.io.calibration_file import read_calibration
     from imucal.io.session_info import describe
     from imucal.report.html_report import Report
@@ -68,7 +68,7 @@ def report_cmd(
         raise ImucalError("give --attitude or --method, not both")
     raw = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
     cal = read_calibration(calibration) if calibration is not None else None
-    q_true = _reference(raw, reference)
+    q_true = load_reference(raw, reference)
     att = None
     if attitude is not None:
         att = FuseResult("attitude file", _read_attitude(attitude, raw), None)
@@ -86,16 +86,6 @@ def report_cmd(
     console.print(f"[green]wrote[/] {output}" + (f" and {summary}" if summary else ""))
     if content.calibration_note and content.calibration is None and raw.poses:
         console.print(f"  note: no calibration section: {content.calibration_note}")
-
-
-def _reference(raw, reference):
-    from imucal.analysis.fuse import reference_on
-    from imucal.io.csv_io import read_reference_csv
-
-    if reference is None:
-        return reference_on(raw)
-    t, q = read_reference_csv(reference)
-    return reference_on(raw, t, q)
 
 
 def _read_attitude(path: Path, raw):
