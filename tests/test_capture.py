@@ -248,3 +248,23 @@ def test_capture_cli(tmp_path):
     assert_one_line_error(run_cli("capture", "-o", out, check=False), "--port")
     assert_one_line_error(run_cli("capture", "--port", "/dev/nonexistent-tty", "-o", out,
                                   check=False), "cannot open")
+
+
+def test_sigterm_stops_cleanly_with_a_valid_file(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "term.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "imucal", "capture", "--source", "sim",
+                             "--duration", "60", "-o", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and "stopped" in stdout, stderr
+    s = read_session(out)
+    assert not s.truncated and 50 < s.samples < 6000
+    assert not os.path.exists(str(out) + ".tmp")

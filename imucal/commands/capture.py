@@ -122,6 +122,10 @@ def _record_live(cap, src, output, duration, stop):
         t = Table(show_header=False, box=None)
         t.add_row("recording", str(output))
         t.add_row("elapsed", f"{s.elapsed_s:.1f} s" + (f" / {duration:g} s" if duration else ""))
+        if duration:
+            frac = min(1.0, s.device_s / duration)
+            t.add_row("progress", "[cyan]" + "█" * int(30 * frac) + "[/]" + "░" *
+                      (30 - int(30 * frac)) + f" {100 * frac:.0f} %")
         t.add_row("rate", f"{s.rate_hz:.1f} Hz")
         t.add_row("samples", f"{s.samples:,}")
         t.add_row("dropped", f"{s.dropped}")

@@ -114,14 +114,15 @@ class Recorder:
         return np.concatenate(list(self.recent))[-n:]
 
     def is_still(self) -> bool:
-        """The last second: accelerometer σ below 0.05 m/s² and gyro σ below 1 deg/s."""
+        """The last second: ‖σ‖ of the accelerometer below 0.25 m/s² and of the gyro below
+        2 deg/s (the MPU-6050's noise at its widest DLPF is about 0.16 m/s² and 0.4 deg/s)."""
         r = self.last(self.window)
         if len(r) < self.window // 2:
             return False
         a = r[:, 0:3] * self.config.accel_scale
         g = r[:, 4:7] * self.config.gyro_scale
-        return bool(np.linalg.norm(a.std(axis=0)) < 0.05 and
-                    np.linalg.norm(g.std(axis=0)) < np.radians(1.0))
+        return bool(np.linalg.norm(a.std(axis=0)) < 0.25 and
+                    np.linalg.norm(g.std(axis=0)) < np.radians(2.0))
 
     def pose(self, pose: Pose) -> None:
         self.writer.write_pose(pose, time.time_ns())
@@ -205,8 +206,8 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
             block = rec.last(samples_per_pose)
             a = block[:, 0:3] * rec.config.accel_scale
             g = block[:, 4:7] * rec.config.gyro_scale
-            if np.linalg.norm(a.std(axis=0)) > 0.1 or np.linalg.norm(g.std(axis=0)) > \
-                    np.radians(2.0):
+            if np.linalg.norm(a.std(axis=0)) > 0.35 or np.linalg.norm(g.std(axis=0)) > \
+                    np.radians(3.0):
                 say("The sensor moved during the pose: hold it still; repeating this pose.")
                 continue
             up = a.mean(axis=0) / np.linalg.norm(a.mean(axis=0))
