@@ -21,6 +21,7 @@ import numpy as np
 import scipy.io as sio
 
 from imucal.analysis.fuse import FuseSettings, fuse, inclination_rmse_deg
+from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad"
@@ -127,7 +128,11 @@ def reference_free(seeds=(1, 2, 3, 4, 5)) -> None:
             simulate(SimSettings(scenario="flight", seed=seed)).write(p)
             d = load_imu(p)
             truth = sweep(d, "complementary", vals, d.truth_q)
-            free = sweep(d, "complementary", vals, None)
+            try:
+                free = sweep(d, "complementary", vals, None)
+            except ImucalError as exc:
+                print(f"  seed {seed}: {exc}")
+                continue
             i = int(np.argmin(np.abs(vals - free.best)))
             print(f"  seed {seed}: truth picks K = {truth.best:.3f} ({np.nanmin(truth.scores):.2f}°),"
                   f" reference-free picks K = {free.best:.3f} (truth RMSE there "

@@ -194,3 +194,21 @@ def test_compiled_kernels_equal_numpy():
     g[5000:6000] += 1.0
     a[12000:12100] += 2.0
     assert np.array_equal(rest_mask(g, a, 100.0), rest_mask_reference(g, a, 100.0))
+
+
+def test_reference_free_sweep_without_truth(tmp_path, sim_dir):
+    """A recording without ground truth (a CSV): the complementary gain gets the held-out
+    score, and the gain it picks is close to the one truth would pick."""
+    from conftest import make_session
+
+    from imucal.analysis.fuse import parse_range, sweep
+
+    session = make_session(sim_dir, "hover", scenario="flight", seed=2, duration_s=120.0)
+    csv = tmp_path / "flight.csv"
+    run_cli("export", session, "-o", csv)
+    obj = json.loads(run_cli("sweep", csv, "--gains", "0.8:0.995:0.015", "--json").stdout)
+    assert obj["score"] == "reference_free_deg" and np.all(np.isfinite(obj["inclination_rmse_deg"]))
+    d = load_imu(session)
+    truth = sweep(d, "complementary", parse_range("0.8:0.995:0.015"), d.truth_q)
+    i = obj["gains"].index(obj["best_gain"])
+    assert truth.scores[i] < np.nanmin(truth.scores) + 0.5  # within 0.5° of the best possible

@@ -204,8 +204,14 @@ def parse_range(text: str) -> np.ndarray:
 
 def quasi_static(data: ImuData, min_s: float = 0.5) -> np.ndarray:
     """Samples where the sensor is quasi-static (rest detector over 0.5 s windows: gyro within
-    5 deg/s and accelerometer within 0.5 m/s² of the window means), in runs of ≥ ``min_s``."""
-    ok = rest_mask(data.gyro, data.accel, data.rate_hz, window_s=0.5, gyro_dps=5.0, acc=0.5)
+    5 deg/s and accelerometer within 0.5 m/s² of the window means, both first averaged over
+    50 ms so that motor vibration does not count as motion), in runs of ≥ ``min_s``."""
+    from scipy.ndimage import uniform_filter1d
+
+    w = max(1, int(round(0.05 * data.rate_hz)))
+    g = uniform_filter1d(data.gyro, w, axis=0, mode="nearest")
+    a = uniform_filter1d(data.accel, w, axis=0, mode="nearest")
+    ok = rest_mask(g, a, data.rate_hz, window_s=0.5, gyro_dps=5.0, acc=0.5)
     m = max(1, int(round(min_s * data.rate_hz)))
     d = np.diff(np.concatenate([[0], ok.astype(int), [0]]))
     out = np.zeros(data.n, bool)
