@@ -147,6 +147,13 @@ def test_temperature_slope(tmp_path):
     big = np.abs(true) > np.radians(0.03)
     assert np.allclose(est[big], true[big], rtol=0.1)
     assert any("temperature varied" in w for w in r.warnings)
+    # the report plots the window estimates against their temperatures
+    from imucal.report import builder
+    from imucal.report.html_report import Report
+
+    rep = Report("t")
+    builder.drift_sections(rep, r, d)
+    assert "gyro against temperature" in rep.render()
 
 
 def test_drift_cli_contract(tmp_path, gappy_session):

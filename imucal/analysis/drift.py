@@ -41,6 +41,8 @@ class SensorDrift:
     clipped_sigma: np.ndarray
     series_t: np.ndarray
     series: np.ndarray
+    series_temp: np.ndarray | None
+    """Mean temperature of each (decimated) window estimate, °C."""
     trend_per_hour: np.ndarray
     temp_slope: np.ndarray | None
     temp_r2: np.ndarray | None
@@ -108,7 +110,9 @@ class DriftResult:
                 "drift_trend_per_hour": s.trend_per_hour.tolist(),
                 "temperature_slope_per_c": None if s.temp_slope is None else s.temp_slope.tolist(),
                 "temperature_fit_r2": None if s.temp_r2 is None else s.temp_r2.tolist(),
-                "window_estimates": {"t_s": s.series_t.tolist(), "values": s.series.tolist()},
+                "window_estimates": {"t_s": s.series_t.tolist(), "values": s.series.tolist(),
+                                     "temp_c": None if s.series_temp is None
+                                     else s.series_temp.tolist()},
                 "allan": {
                     "tau_s": s.allan.tau.tolist(),
                     "adev": s.allan.adev.tolist(),
@@ -225,11 +229,13 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
         fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], tau_min,
                           tau_trust=trust) for c in range(3)]
         st, sv = _decimate(t_w, est, settings.max_series_points)
+        stemp = None if temp_w is None else _decimate(t_w, temp_w[:, None],
+                                                      settings.max_series_points)[1][:, 0]
         sensors[name] = SensorDrift(
             mean=x.mean(axis=0), std=x.std(axis=0), clipped_mean=est.mean(axis=0),
             clipped_sigma=est.std(axis=0, ddof=1) / math.sqrt(len(est)) if len(est) > 1
             else np.zeros(3),
-            series_t=st, series=sv, trend_per_hour=trend, temp_slope=tslope, temp_r2=tr2,
+            series_t=st, series=sv, series_temp=stemp, trend_per_hour=trend, temp_slope=tslope, temp_r2=tr2,
             allan=result, fits=fits,
         )
     return DriftResult(sensors, data.n, data.duration_s, data.rate_hz, data.dropped, len(segs),

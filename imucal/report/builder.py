@@ -127,14 +127,9 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
         svgs.append(plots.drift_series(sd.series_t, sd.series, label, scale,
                                        f"{name}: clipped window estimates (C = "
                                        f"{result.settings.clip.window})"))
-        if sd.temp_slope is not None and data.temp is not None:
-            c = result.settings.clip.window
-            n = (data.n // c)
-            temp_w = data.temp[: n * c].reshape(n, c).mean(axis=1)
-            est = sd.series if len(sd.series) == n else None
-            if est is not None:
-                svgs.append(plots.versus_temperature(temp_w, est, label, scale,
-                                                     f"{name} against temperature"))
+        if sd.temp_slope is not None and sd.series_temp is not None:
+            svgs.append(plots.versus_temperature(sd.series_temp, sd.series, label, scale,
+                                                 f"{name} against temperature"))
     d.plots(svgs)
     rows = [[f"{n} clipped mean"] + [f"{v * _UNITS[n][1]:.4f} {_UNITS[n][2]}"
                                      for v in result.sensors[n].clipped_mean] for n in ("gyro", "accel")]
