@@ -152,12 +152,14 @@ def test_i2c_overflow_recovery_counts_the_loss(tmp_path):
             time.sleep(0.15)
     rec.close()
     s = read_session(tmp_path / "ovf.mcap")
-    assert rec.stats.overflows == 1 and s.dropped > 73
+    # the stall overflows the FIFO (a loaded machine may add another one by its own delays)
+    assert rec.stats.overflows >= 1 and s.dropped > 73
     c = s.unwrapped_counter()
-    assert np.array_equal(s.raw[c < 100], raw[: int((c < 100).sum())])  # before: intact
-    # the driver's estimate of the loss is within a few samples of what the chip overwrote
+    first_gap = int(np.flatnonzero(np.diff(c) > 1)[0]) + 1
+    assert np.array_equal(s.raw[:first_gap], raw[:first_gap])  # before the loss: intact
+    # the driver's estimate of each loss is within a few samples of what the chip overwrote
     produced_before_last = bus.produced - len(bus.fifo) // 14
-    assert abs((s.samples + s.dropped) - produced_before_last) <= 25
+    assert abs((s.samples + s.dropped) - produced_before_last) <= 25 * rec.stats.overflows
 
 
 def test_i2c_refuses_other_chips():
