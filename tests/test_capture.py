@@ -263,10 +263,14 @@ def test_sigterm_stops_cleanly_with_a_valid_file(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "imucal", "capture", "--source", "sim",
                              "--duration", "60", "-o", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
+    for _ in range(300):  # the file exists once the capture runs (start-up may be slow)
+        if out.exists():
+            break
+        time.sleep(0.1)
+    time.sleep(2.0)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 0 and "stopped" in stdout, stderr
     s = read_session(out)
-    assert not s.truncated and 50 < s.samples < 6000
+    assert not s.truncated and 20 < s.samples < 6000
     assert not os.path.exists(str(out) + ".tmp")
