@@ -125,7 +125,12 @@ class FakeMpuBus:
     1024 bytes pile up (the chip then keeps the newest, as the real one wraps)."""
 
     def __init__(self, samples: np.ndarray, rate_hz: float, who_am_i: int = 0x68,
-                 address: int = 0x68):
+                 address: int = 0x68, read_period_s: float | None = None):
+        """``read_period_s``: the chip's clock advances by this much at every INT_STATUS read
+        (once per FIFO read) instead of with the wall clock — deterministic on a loaded
+        machine; ``advance(s)`` adds a stall."""
+        self.read_period = read_period_s
+        self.vt = 0.0
         self.samples = samples
         self.rate = rate_hz
         self.who = who_am_i
@@ -138,10 +143,16 @@ class FakeMpuBus:
         self.dropped_by_chip = 0
         self.closed = False
 
+    def _now(self) -> float:
+        return self.vt if self.read_period is not None else time.monotonic()
+
+    def advance(self, seconds: float) -> None:
+        self.vt += seconds
+
     def _tick(self) -> None:
         if self.t0 is None or not (self.regs[0x6A] & 0x40) or self.regs[0x23] != 0xF8:
             return
-        due = min(len(self.samples), int((time.monotonic() - self.t0) * self.rate))
+        due = min(len(self.samples), int((self._now() - self.t0) * self.rate + 1e-9))
         while self.produced < due:
             s = self.samples[self.produced].astype(">i2").tobytes()
             self.produced += 1
@@ -158,7 +169,7 @@ class FakeMpuBus:
             self.fifo.clear()
             self.overflow = False
         if reg == 0x23 and value == 0xF8:  # sampling into the FIFO (re)starts now
-            self.t0 = time.monotonic() - self.produced / self.rate
+            self.t0 = self._now() - self.produced / self.rate
 
     def read_byte_data(self, addr, reg):
         self._check(addr)
@@ -166,6 +177,9 @@ class FakeMpuBus:
         if reg == 0x75:
             return self.who
         if reg == 0x3A:
+            if self.read_period is not None:
+                self.vt += self.read_period
+                self._tick()
             v = 0x10 if self.overflow else 0
             self.overflow = False
             return v

@@ -124,8 +124,8 @@ def test_text_format_capture(tmp_path):
 
 def test_i2c_driver_reads_every_sample(tmp_path):
     raw = samples(600, 5)
-    bus = FakeMpuBus(raw, 1000.0)
-    src = I2CSource(bus, 0x68, 8, 1000, 1, 1000.0)
+    bus = FakeMpuBus(raw, 1000.0, read_period_s=0.02)  # 20 samples per read: never overflows
+    src = I2CSource(bus, 0x68, 8, 1000, 1, 1000.0, clock=lambda: int(bus.vt * 1e9))
     assert bus.regs[0x1C] == 2 << 3 and bus.regs[0x1B] == 2 << 3 and bus.regs[0x1A] == 1
     assert bus.regs[0x19] == 0 and bus.regs[0x23] == 0xF8
     path = tmp_path / "i2c.mcap"
@@ -138,18 +138,16 @@ def test_i2c_driver_reads_every_sample(tmp_path):
 def test_i2c_overflow_recovery_counts_the_loss(tmp_path):
     """A reader that stalls for 150 ms at 1 kHz: the 1024-byte FIFO (73 samples) overflows,
     the driver resets it and the counter jumps by the samples produced meanwhile."""
-    import time
-
     raw = samples(3000, 6)
-    bus = FakeMpuBus(raw, 1000.0)
-    src = I2CSource(bus, 0x68, 2, 250, 3, 1000.0)
+    bus = FakeMpuBus(raw, 1000.0, read_period_s=0.01)
+    src = I2CSource(bus, 0x68, 2, 250, 3, 1000.0, clock=lambda: int(bus.vt * 1e9))
     rec = cap.Recorder(tmp_path / "ovf.mcap", src.config)
     for k in range(40):
-        ch = src.read(0.01)
+        ch = src.read(0.001)
         if ch is not None:
             rec.add(ch)
         if k == 10:
-            time.sleep(0.15)
+            bus.advance(0.15)  # the reader stalls for 150 ms
     rec.close()
     s = read_session(tmp_path / "ovf.mcap")
     # the stall overflows the FIFO (a loaded machine may add another one by its own delays)

@@ -207,9 +207,11 @@ class I2CSource:
     """An MPU-6050 on a Linux I2C bus (smbus2), FIFO read in bursts."""
 
     def __init__(self, bus, address: int, accel_range_g: int, gyro_range_dps: int, dlpf: int,
-                 rate_hz: float) -> None:
+                 rate_hz: float, clock=time.monotonic_ns) -> None:
+        """``clock`` (ns) times the reads: it estimates the samples an overflow lost."""
         from imucal.io.mpu6050_i2c import Mpu6050
 
+        self.clock = clock
         if isinstance(bus, int):
             try:
                 from smbus2 import SMBus
@@ -229,20 +231,20 @@ class I2CSource:
                                    start_time=_iso_now(), firmware_version=f"WHO_AM_I {hex(who)}")
         self.count = 0
         self.started = False
-        self.t0 = time.monotonic_ns()
+        self.t0 = self.clock()
         self.last_ns = self.t0
 
     def read(self, timeout: float = 0.1) -> Chunk | None:
         if not self.started:  # start with an empty FIFO: set-up time is not a loss
             self.dev.reset_fifo()
             self.started = True
-            self.t0 = self.last_ns = time.monotonic_ns()
+            self.t0 = self.last_ns = self.clock()
         time.sleep(min(timeout, 0.02))
         try:
             raw, overflow = self.dev.read_fifo()
         except OSError as exc:
             raise DeviceGone(str(exc)) from None
-        now = time.monotonic_ns()
+        now = self.clock()
         events = []
         if overflow:  # everything since the last read is lost: count it from elapsed time
             lost = max(1, int(round((now - self.last_ns) * 1e-9 * self.rate)))
@@ -257,7 +259,8 @@ class I2CSource:
         counter = (self.count + np.arange(n)).astype(np.uint64).astype(np.uint32)
         self.count += n
         period_us = 1e6 / self.rate
-        dev = ((now - self.t0) / 1000.0 - period_us * (n - 1 - np.arange(n))).astype(np.uint64)
+        dev = np.maximum((now - self.t0) / 1000.0 - period_us * (n - 1 - np.arange(n)), 0.0)
+        dev = dev.astype(np.uint64)
         self.last_ns = now
         return Chunk(raw, counter, dev, np.full(n, _now_ns(), np.uint64), events)
 
