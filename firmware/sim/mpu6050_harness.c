@@ -3,6 +3,11 @@
  * 0x68 on the TWI bus and UART0 on a pseudo-terminal (/tmp/simavr-uart0), so that
  * `imucal capture` records the emulated Arduino as it would a real one.
  *
+ * The UART bridge is the harness's own and lossless: bytes the AVR sends are written to the pty
+ * master from the emulation loop, which waits (pausing emulated time) when the reader is slow,
+ * so a busy host never loses bytes that a real USB link would carry; bytes from the host are fed
+ * to the AVR one every 100 µs of emulated time.
+ *
  * The virtual MPU-6050 models the registers the firmware uses: WHO_AM_I, PWR_MGMT_1,
  * SMPLRT_DIV, CONFIG (DLPF), GYRO_CONFIG, ACCEL_CONFIG, FIFO_EN, USER_CTRL (FIFO enable and
  * reset), INT_STATUS (FIFO overflow, cleared on read), FIFO_COUNT and FIFO_R_W (reads pop the
@@ -16,18 +21,26 @@
  * Stops by itself after the emulated time, the wall-clock limit, or half a second of emulated
  * time after the last sample; writes the final register values to the status file.
  */
+#define _DEFAULT_SOURCE
+#define _XOPEN_SOURCE 600
+#include <errno.h>
+#include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
 #include "avr_twi.h"
+#include "avr_uart.h"
 #include "sim_avr.h"
 #include "sim_cycle_timers.h"
 #include "sim_elf.h"
-#include "uart_pty.h"
+
+#define PTY_LINK "/tmp/simavr-uart0"
 
 #define MPU_ADDR 0x68
 #define FIFO_SIZE 1024
@@ -50,6 +63,50 @@ typedef struct {
 
 static mpu_t mpu;
 static volatile int stop_requested = 0;
+static int pty_master = -1;
+static uint8_t tx[4096];
+static int tx_len = 0;
+
+static void flush_tx(void) {
+	int off = 0;
+	while (off < tx_len && !stop_requested) {
+		ssize_t w = write(pty_master, tx + off, tx_len - off);
+		if (w > 0) {
+			off += (int)w;
+		} else if (w < 0 && (errno == EAGAIN || errno == EINTR)) {
+			struct pollfd p = {pty_master, POLLOUT, 0};
+			poll(&p, 1, 100);  /* the reader is slow: wait, emulated time paused */
+		} else {
+			break;  /* EIO: nobody has the port open; drop, as a real link would */
+		}
+	}
+	tx_len = 0;
+}
+
+static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
+	(void)irq;
+	(void)param;
+	tx[tx_len++] = (uint8_t)value;
+	if (tx_len == (int)sizeof(tx)) flush_tx();
+}
+
+static int open_pty(char *name, size_t size) {
+	int m = posix_openpt(O_RDWR | O_NOCTTY);
+	if (m < 0 || grantpt(m) || unlockpt(m)) return -1;
+	snprintf(name, size, "%s", ptsname(m));
+	int sl = open(name, O_RDWR | O_NOCTTY);
+	if (sl >= 0) {
+		struct termios t;
+		tcgetattr(sl, &t);
+		cfmakeraw(&t);
+		tcsetattr(sl, TCSANOW, &t);
+		close(sl);
+	}
+	fcntl(m, F_SETFL, fcntl(m, F_GETFL) | O_NONBLOCK);
+	unlink(PTY_LINK);
+	if (symlink(name, PTY_LINK)) perror(PTY_LINK);
+	return m;
+}
 
 static void on_signal(int sig) { (void)sig; stop_requested = 1; }
 
@@ -214,11 +271,21 @@ int main(int argc, char **argv) {
 	avr_connect_irq(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), mpu.irq + TWI_IRQ_OUTPUT);
 	avr_cycle_timer_register_usec(avr, 1000, sample_tick, &mpu);
 
-	uart_pty_t pty;
-	uart_pty_init(avr, &pty);
-	uart_pty_connect(&pty, '0');
-	printf("harness: UART0 on %s, %ld samples\n", pty.pty.slavename, mpu.total);
+	char slave[64];
+	pty_master = open_pty(slave, sizeof(slave));
+	if (pty_master < 0) { perror("pty"); return 2; }
+	avr_irq_t *uart_out = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT);
+	avr_irq_t *uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+	avr_irq_register_notify(uart_out, uart_out_hook, NULL);
+	uint32_t flags = 0;  /* the bytes go to the pty only, not echoed on the console */
+	avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+	flags &= ~AVR_UART_FLAG_STDIO;
+	avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+	printf("harness: UART0 on %s (%s), %ld samples\n", slave, PTY_LINK, mpu.total);
 	fflush(stdout);
+	uint8_t rx[256];
+	int rx_len = 0, rx_pos = 0;
+	avr_cycle_count_t next_rx = 0, next_flush = 0;
 
 	signal(SIGTERM, on_signal);
 	signal(SIGINT, on_signal);
@@ -229,6 +296,19 @@ int main(int argc, char **argv) {
 	long iter = 0;
 	while (state != cpu_Done && state != cpu_Crashed && !stop_requested) {
 		state = avr_run(avr);
+		if (avr->cycle >= next_flush) {  /* every 0.1 ms of emulated time */
+			next_flush = avr->cycle + 1600;
+			if (tx_len) flush_tx();
+			if (rx_pos == rx_len) {
+				ssize_t r = read(pty_master, rx, sizeof(rx));
+				rx_len = r > 0 ? (int)r : 0;
+				rx_pos = 0;
+			}
+		}
+		if (rx_pos < rx_len && avr->cycle >= next_rx) {
+			avr_raise_irq(uart_in, rx[rx_pos++]);
+			next_rx = avr->cycle + 1600;
+		}
 		if (avr->cycle > limit) break;
 		if (mpu.done_at && avr->cycle > mpu.done_at + avr->frequency / 2) break;
 		if (++iter % 100000 == 0) {
@@ -252,7 +332,8 @@ int main(int argc, char **argv) {
 	}
 	printf("harness: %.3f s emulated in %.3f s (%.2f× real time), %ld samples, %ld overflows\n",
 	       emu, wall, emu / (wall > 0 ? wall : 1), mpu.produced, mpu.overflows);
+	flush_tx();
+	unlink(PTY_LINK);
 	fflush(stdout);
-	/* uart_pty_stop() can block on a pty nobody reads any more: leave it to the kernel */
 	_exit(0);
 }
