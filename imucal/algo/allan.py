@@ -18,15 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-try:
-    from numba import njit, prange
-except ImportError:  # pragma: no cover
-    prange = range
-
-    def njit(*args, **kwargs):
-        def wrap(f):
-            return f
-        return wrap if not args or not callable(args[0]) else args[0]
+from imucal.algo._numba import njit, prange
 
 
 @njit(cache=True, parallel=True, nogil=True)

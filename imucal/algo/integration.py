@@ -11,13 +11,7 @@ import math
 
 import numpy as np
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency; keep working without it
-    def njit(*args, **kwargs):
-        def wrap(f):
-            return f
-        return wrap if not args or not callable(args[0]) else args[0]
+from imucal.algo._numba import njit
 
 
 @njit(cache=True, nogil=True)

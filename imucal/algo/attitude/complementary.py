@@ -15,7 +15,7 @@ import numpy as np
 from scipy import signal
 
 from imucal.algo import quaternion as quat
-from imucal.algo.attitude._numba import njit
+from imucal.algo._numba import njit
 from imucal.algo.attitude.tilt import tilt_angles
 
 

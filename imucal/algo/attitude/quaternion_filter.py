@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imucal.algo.attitude._numba import njit
+from imucal.algo._numba import njit
 
 
 @dataclass(frozen=True)
@@ -79,12 +79,10 @@ def _filter(gyr, acc, t, q0, b0, tau, bias_tau, rest_n_s, rest_gyr, rest_acc, re
     cw, cx, cy, cz = q0[0], q0[1], q0[2], q0[3]
     bx, by, bz = b0[0], b0[1], b0[2]
     # low-pass state (two first-order stages ≈ critically damped second order), in frame I
-    ax0, ay0, az0 = _rotate(cw, -cx, -cy, -cz, *_rotate(cw, cx, cy, cz, acc[0, 0], acc[0, 1],
-                                                         acc[0, 2]))
     l1x, l1y, l1z = acc[0, 0], acc[0, 1], acc[0, 2]
     l2x, l2y, l2z = l1x, l1y, l1z
     if bq[0] > 0.0:  # biquad state for a steady input equal to the first sample
-        l2x, l2y, l2z = (bq[2] - bq[4] * 1.0) * acc[0, 0], (bq[2] - bq[4]) * acc[0, 1], \
+        l2x, l2y, l2z = (bq[2] - bq[4]) * acc[0, 0], (bq[2] - bq[4]) * acc[0, 1], \
             (bq[2] - bq[4]) * acc[0, 2]
         l1x = (1.0 - bq[0]) * acc[0, 0]
         l1y = (1.0 - bq[0]) * acc[0, 1]
@@ -174,7 +172,6 @@ def _filter(gyr, acc, t, q0, b0, tau, bias_tau, rest_n_s, rest_gyr, rest_acc, re
         ow, ox, oy, oz = _qmul(cw, cx, cy, cz, gw, gx, gy, gz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
         out_b[k, 0], out_b[k, 1], out_b[k, 2] = bx, by, bz
-    return ax0 + ay0 + az0
 
 
 def _butter(tau: float, t: np.ndarray) -> np.ndarray:
