@@ -21,7 +21,7 @@ def repair_cmd(
     """Recover a session cut short by a crash, power loss or an unplugged cable.
 
     Every complete chunk is kept (CRC-checked) and written as a complete, indexed file."""
-    from imucal.io.session_reader import read_session
+    from imucal.io.session_reader import read_session, truncation_reason
     from imucal.io.session_writer import write_session
 
     if output.exists() and output.resolve() == broken.resolve():
@@ -31,7 +31,7 @@ def repair_cmd(
         session = read_session(broken, verify=True)
     write_session(output, session)
     if session.truncated:
-        problem = session.metadata.get("_reader", {}).get("problem", "truncated")
+        problem = truncation_reason(session)
         console.print(
             f"[yellow]repaired[/] {broken.name}: {problem}. Recovered {session.samples:,} "
             f"samples ({session.recovered_bytes:,} of {session.file_bytes:,} bytes); wrote "

@@ -96,8 +96,14 @@ class Recorder:
         """Drop samples whose counter does not move forward (a frame the link duplicated)."""
         c = ch.counter.astype(np.int64)
         prev = self.last_counter
+        first = c[0] if prev is None else prev
+        steps = np.diff(c, prepend=first) % (1 << 32)
+        if prev is None:
+            steps[0] = 1
+        if np.all((steps > 0) & (steps < (1 << 31))):  # the usual case: all move forward
+            return ch
         keep = np.ones(len(c), bool)
-        for i in range(len(c)):  # one comparison a sample; duplicates are rare
+        for i in range(len(c)):  # a duplicate is in this chunk: sort it out sample by sample
             if prev is not None and not 0 < (c[i] - prev) % (1 << 32) < (1 << 31):
                 keep[i] = False
             else:

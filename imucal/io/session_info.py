@@ -11,7 +11,7 @@ import numpy as np
 from imucal.io.csv_io import CsvUnits
 from imucal.io.imu_data import from_session
 from imucal.io.load import is_session_file, load_imu
-from imucal.io.session_reader import read_session
+from imucal.io.session_reader import read_session, truncation_reason
 
 
 def describe(path: str | Path, units: CsvUnits | None = None) -> dict:
@@ -29,7 +29,7 @@ def describe(path: str | Path, units: CsvUnits | None = None) -> dict:
             "compression": session.compression,
             "truncated": session.truncated,
             "recovered_bytes": session.recovered_bytes,
-            "truncation": session.metadata.get("_reader", {}).get("problem", ""),
+            "truncation": truncation_reason(session),
             "config": asdict(session.config),
             "channels": session.channels,
             "has_truth": session.truth is not None,

@@ -327,7 +327,7 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = False) -
         src.close()
     if session.truncated and warn:
         warnings.warn(
-            f"{path.name}: {r_problem(session)}; recovered {session.samples} samples "
+            f"{path.name}: {truncation_reason(session)}; recovered {session.samples} samples "
             f"({session.recovered_bytes} of {session.file_bytes} bytes). "
             f"`imucal repair {path.name} -o FIXED.mcap` writes a complete file.",
             ImucalWarning,
@@ -336,7 +336,10 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = False) -
     return session
 
 
-def r_problem(session: Session) -> str:
+def truncation_reason(session: Session) -> str:
+    """Why the reader stopped early ("" for a complete file)."""
+    if not session.truncated:
+        return ""
     return session.metadata.get("_reader", {}).get("problem", "the file is truncated")
 
 

@@ -121,16 +121,10 @@ class SerialBinarySource:
                      np.full(n, _now_ns(), np.uint64), events)
 
     def read(self, timeout: float = 0.1) -> Chunk | None:
-        import serial
 
         if self._pending:
             return self._pending.pop(0)
-        try:
-            if self.ser.timeout != timeout:  # changing it reconfigures the port: only if needed
-                self.ser.timeout = timeout
-            data = self.ser.read(max(1, self.ser.in_waiting))
-        except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
-            raise DeviceGone(str(exc)) from None
+        data = _read_available(self.ser, timeout)
         if not data:
             return None
         return self._chunk(self.decoder.feed(data))
@@ -160,14 +154,8 @@ class SerialTextSource:
         self.t0 = time.monotonic_ns()
 
     def read(self, timeout: float = 0.1) -> Chunk | None:
-        import serial
 
-        try:
-            if self.ser.timeout != timeout:
-                self.ser.timeout = timeout
-            data = self.ser.read(max(1, self.ser.in_waiting))
-        except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
-            raise DeviceGone(str(exc)) from None
+        data = _read_available(self.ser, timeout)
         if not data:
             return None
         lines = (self.partial + data).split(b"\n")
@@ -323,6 +311,19 @@ def _slice_block(b, sel):
 
     return SimBlock(b.raw[sel], b.counter[sel], b.device_time_us[sel], b.log_time_ns[sel],
                     b.q[sel], b.omega[sel], b.t[sel])
+
+
+def _read_available(ser, timeout: float) -> bytes:
+    """What the port has (at least one byte, or nothing after ``timeout``); a vanished device
+    raises DeviceGone."""
+    import serial
+
+    try:
+        if ser.timeout != timeout:  # changing it reconfigures the port: only when needed
+            ser.timeout = timeout
+        return ser.read(max(1, ser.in_waiting))
+    except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+        raise DeviceGone(str(exc)) from None
 
 
 def _open(path: str, baud: int):
