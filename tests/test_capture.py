@@ -106,6 +106,15 @@ def test_not_an_mpu6050_is_refused(tmp_path):
     fake.close()
 
 
+def test_frame_encoders_agree():
+    """The vectorised encoder (emulators, benchmarks) equals the one-frame-at-a-time one."""
+    raw = samples(50, 9)
+    c = np.arange(4294967290, 4294967290 + 50, dtype=np.uint64).astype(np.uint32)
+    t = (np.arange(50) * 977).astype(np.uint32)
+    one_by_one = b"".join(sp.encode_sample(int(c[i]), int(t[i]), raw[i]) for i in range(50))
+    assert sp.encode_samples(c, t, raw) == one_by_one
+
+
 def test_text_format_capture(tmp_path):
     raw = samples(800, 4)
     fake = FakeArduino(raw, 500.0, text=True)

@@ -10,7 +10,11 @@ import numpy as np
 
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.compensation import compensation, compensation_euler
-from imucal.algo.attitude.complementary import complementary, complementary_masked
+from imucal.algo.attitude.complementary import (
+    complementary,
+    complementary_masked,
+    equivalent_time_constant,
+)
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
 from imucal.algo.attitude.offline_bias import initial_bias, rest_mask
 from imucal.algo.attitude.quaternion_filter import QuaternionFilterSettings, quaternion_filter
@@ -311,5 +315,5 @@ def sweep(data: ImuData, method: str, values: np.ndarray, q_true: np.ndarray | N
     etc = None
     if method == "complementary":
         dt = 1.0 / data.rate_hz
-        etc = np.array([np.inf if k >= 1 else k * dt / (1 - k) for k in values])
+        etc = np.array([equivalent_time_constant(k, dt) for k in values])
     return SweepResult(method, param, np.asarray(values, float), scores, kind, best, etc)

@@ -164,11 +164,6 @@ class Cursor:
         self.buf = buf
         self.pos = pos
 
-    def u8(self) -> int:
-        v = self.buf[self.pos]
-        self.pos += 1
-        return v
-
     def u16(self) -> int:
         (v,) = _U16.unpack_from(self.buf, self.pos)
         self.pos += 2
