@@ -41,6 +41,15 @@ def test_fast_kernel_equals_reference():
     assert np.allclose(fast, allan.oadev_reference(y, 50.0, ms), rtol=1e-12)
 
 
+def test_several_grids_in_one_pass_equal_separate_passes():
+    y = np.random.default_rng(3).normal(size=(20_000, 3))
+    a, b = allan.tau_grid(20_000, 100.0, "octave"), allan.tau_grid(20_000, 100.0, "log")
+    both = allan.oadev_grids([y[:7000], y[7000:]], 100.0, [a, b])
+    for grid, r in zip((a, b), both, strict=True):
+        one = allan.oadev([y[:7000], y[7000:]], 100.0, grid)
+        assert np.array_equal(r.adev, one.adev) and np.array_equal(r.edf, one.edf)
+
+
 def test_confidence_interval_brackets_and_shrinks():
     y = np.random.default_rng(2).normal(size=(100_000, 1))
     r = allan.oadev([y], 100.0, allan.tau_grid(100_000, 100.0))

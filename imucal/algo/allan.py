@@ -107,18 +107,35 @@ class AllanResult:
 
 def oadev(segments: list[np.ndarray], rate: float, ms: np.ndarray) -> AllanResult:
     """Overlapping ADEV over contiguous ``segments`` (each N_k×d rate data)."""
+    return oadev_grids(segments, rate, [ms])[0]
+
+
+def oadev_grids(segments: list[np.ndarray], rate: float,
+                grids: list[np.ndarray]) -> list[AllanResult]:
+    """The ADEV on several τ grids from one pass over the data: the sums are computed once
+    for the union of the grids, and each grid gets its own result (its own local slopes,
+    degrees of freedom and confidence intervals)."""
+    union = np.unique(np.concatenate([np.asarray(g, np.int64) for g in grids]))
     d = segments[0].shape[1] if segments[0].ndim == 2 else 1
-    total = np.zeros((len(ms), d))
-    count = np.zeros(len(ms))
+    total = np.zeros((len(union), d))
+    count = np.zeros(len(union))
     for seg in segments:
-        s, c = oadev_sums(seg, rate, ms)
+        s, c = oadev_sums(seg, rate, union)
         total += s
         count += c
+    n_total = sum(len(s) for s in segments)
+    out = []
+    for g in grids:
+        idx = np.searchsorted(union, np.asarray(g, np.int64))
+        out.append(_result(np.asarray(g, np.int64), total[idx], count[idx], rate, n_total, d))
+    return out
+
+
+def _result(ms, total, count, rate, n_total, d) -> AllanResult:
     with np.errstate(invalid="ignore", divide="ignore"):
         adev = np.sqrt(total / (2.0 * count[:, None])) / ms[:, None] * rate
     keep = count > 1
     ms, adev, count = ms[keep], adev[keep], count[keep]
-    n_total = sum(len(s) for s in segments)
     tau = ms / rate
     alpha = noise_alpha(tau, adev)
     edf = np.stack([edf_simple(n_total, ms, alpha[:, c]) for c in range(d)], axis=1)

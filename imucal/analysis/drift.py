@@ -222,9 +222,12 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
         seg_data = [x[s] for s in segs if s.stop - s.start > 2]
         n_long = max(s.stop - s.start for s in segs)
         grid = allan.tau_grid(n_long, data.rate_hz, settings.tau_spacing, settings.per_decade)
-        result = allan.oadev(seg_data, data.rate_hz, grid)
-        fit_res = result if settings.tau_spacing == "log" else allan.oadev(
-            seg_data, data.rate_hz, allan.tau_grid(n_long, data.rate_hz, "log", 10))
+        if settings.tau_spacing == "log":
+            result = fit_res = allan.oadev(seg_data, data.rate_hz, grid)
+        else:  # the display grid and the fitting grid from one pass over the data
+            result, fit_res = allan.oadev_grids(
+                seg_data, data.rate_hz,
+                [grid, allan.tau_grid(n_long, data.rate_hz, "log", 10)])
         trust = (max(s.stop - s.start for s in segs) / data.rate_hz) / 10.0
         fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], tau_min,
                           tau_trust=trust) for c in range(3)]
