@@ -275,6 +275,11 @@ class Simulation:
         return out
 
     # ---------------------------------------------------------------- generation
+    @property
+    def start_ns(self) -> int:
+        """The session's start time (settings.start_time), ns since the Unix epoch."""
+        return int(datetime.fromisoformat(self.settings.start_time).timestamp() * 1e9)
+
     def temperature(self, t: np.ndarray) -> np.ndarray:
         s = self.settings
         return s.temp_c + s.warmup_c * (1.0 - np.exp(-t / s.warmup_tau_s))
@@ -288,7 +293,7 @@ class Simulation:
         sig_g = white_sigma(s.noise.gyro_noise_density, INTERNAL_RATE_HZ)
         scale_a = self.config.accel_scale
         scale_g = self.config.gyro_scale
-        t0_epoch_ns = int(datetime.fromisoformat(s.start_time).timestamp() * 1e9)
+        t0_epoch_ns = self.start_ns
         zi_a = zi_g = None
         rw_a = np.zeros(3)
         rw_g = np.zeros(3)
@@ -350,7 +355,7 @@ class Simulation:
         from imucal.io.session_writer import DEFAULT_COMPRESSION, SessionWriter
 
         n = 0
-        t0_epoch_ns = int(datetime.fromisoformat(self.settings.start_time).timestamp() * 1e9)
+        t0_epoch_ns = self.start_ns
         with SessionWriter(path, self.config, truth_params=self.truth_params(), with_truth=True,
                            compression=DEFAULT_COMPRESSION if compression is None else compression) as w:
             for p in self.pose_annotations():
