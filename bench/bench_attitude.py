@@ -118,7 +118,7 @@ def reference_free(seeds=(1, 2, 3, 4, 5)) -> None:
 
     from imucal.analysis.fuse import parse_range, sweep
     from imucal.io.load import load_imu
-    from imucal.io.simulator import SimSettings, simulate
+    from imucal.sim.simulator import SimSettings, simulate
 
     vals = parse_range("0.8:0.995:0.005")
     print("\nreference-free complementary gain choice on simulated 120 s flights (hover pauses):")

@@ -168,7 +168,7 @@ def speed() -> None:
 
     from imucal.analysis.calibrate import CalibrationSettings, calibrate
     from imucal.io.load import load_imu
-    from imucal.io.simulator import SimSettings, simulate
+    from imucal.sim.simulator import SimSettings, simulate
 
     with tempfile.TemporaryDirectory() as tmp:
         p = Path(tmp) / "m.mcap"

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from imucal.io import serial_protocol as sp
+from imucal.device import serial_protocol as sp
 
 
 def stream(n: int, faults: bool) -> bytes:

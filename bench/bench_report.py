@@ -17,7 +17,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--hours", type=float, default=1.0)
     a = ap.parse_args()
-    from imucal.io.simulator import SimSettings, simulate
+    from imucal.sim.simulator import SimSettings, simulate
 
     with tempfile.TemporaryDirectory() as tmp:
         p = Path(tmp) / "long.mcap"

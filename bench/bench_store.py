@@ -30,8 +30,8 @@ WORK = Path(__file__).resolve().parent / "_work"
 
 
 def build(n: int, path: Path, parquet: Path) -> dict:
-    from imucal.io.session_writer import SessionWriter
-    from imucal.io.simulator import SimSettings, simulate
+    from imucal.session.writer import SessionWriter
+    from imucal.sim.simulator import SimSettings, simulate
 
     sim = simulate(SimSettings(scenario="static", seed=1, rate_hz=1000.0, duration_s=n / 990.0 + 5))
     parts = {k: [] for k in ("raw", "counter", "device_time_us", "log_time_ns")}
@@ -65,7 +65,7 @@ def build(n: int, path: Path, parquet: Path) -> dict:
 
 CHILD = {
     "imucal": """
-from imucal.io.session_reader import read_session
+from imucal.session.reader import read_session
 def run(p, pq):
     s = read_session(p)
     return s.samples

@@ -11,7 +11,7 @@ import tty
 
 import numpy as np
 
-from imucal.io import serial_protocol as sp
+from imucal.device import serial_protocol as sp
 
 
 class FakeArduino(threading.Thread):

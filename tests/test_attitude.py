@@ -14,7 +14,7 @@ from imucal.algo.attitude.complementary import complementary_angles, complementa
 from imucal.algo.attitude.gyro_integration import strapdown, strapdown_reference
 from imucal.analysis.fuse import FuseSettings, fuse, inclination_rmse_deg
 from imucal.io.load import load_imu
-from imucal.io.simulator import SimSettings, simulate
+from imucal.sim.simulator import SimSettings, simulate
 
 BOUNDS_DEG = {"accel": 10.0, "gyro": 5.0, "complementary": 8.0, "compensation": 3.5,
               "quaternion": 4.0, "smoother": 3.0}

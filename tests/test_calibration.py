@@ -15,12 +15,12 @@ from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
 from imucal.algo.gyro_calibration import earth_rate_sensor
 from imucal.algo.integration import integrate_segments, integrate_segments_reference
-from imucal.algo.sensor_model import NoiseSettings
 from imucal.analysis.calibrate import CalibrationSettings, calibrate, i2cdevlib_offsets
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData, PoseSpan
 from imucal.io.load import load_imu
-from imucal.io.simulator import SimSettings, simulate
+from imucal.sim.sensor_model import NoiseSettings
+from imucal.sim.simulator import SimSettings, simulate
 
 XSENS = SHARED_DATA / "imu_tk_xsens"
 FERRARIS = SHARED_DATA / "madlab_ferraris"

@@ -7,11 +7,11 @@ import pytest
 from conftest import assert_one_line_error, run_cli
 from fakes import FakeArduino, FakeMpuBus
 
+from imucal.device import capture as cap
+from imucal.device import serial_protocol as sp
+from imucal.device.sources import I2CSource, SerialBinarySource, SerialTextSource
 from imucal.errors import ImucalError
-from imucal.io import capture as cap
-from imucal.io import serial_protocol as sp
-from imucal.io.session_reader import read_session
-from imucal.io.sources import I2CSource, SerialBinarySource, SerialTextSource
+from imucal.session.reader import read_session
 
 
 def samples(n, seed=0):
@@ -180,7 +180,7 @@ class PoseSource:
     """A still sensor the "user" moves when told: ``place(up)`` sets the orientation."""
 
     def __init__(self, rate=200.0):
-        from imucal.io.session import SensorConfig
+        from imucal.session.model import SensorConfig
 
         self.config = SensorConfig(rate_hz=rate, source="test")
         self.up = np.array([0.0, 0.0, 1.0])
@@ -191,7 +191,7 @@ class PoseSource:
         self.up = np.asarray(up, float) / np.linalg.norm(up)
 
     def read(self, timeout=0.1):
-        from imucal.io.sources import Chunk
+        from imucal.device.sources import Chunk
 
         k = 50
         raw = np.zeros((k, 7), np.int16)

@@ -7,7 +7,7 @@ import pytest
 
 from imucal import mpu6050
 from imucal.errors import ImucalError
-from imucal.io.csv_io import CsvUnits, read_imu_csv, read_reference_csv, write_imu_csv
+from imucal.io.imu_csv import CsvUnits, read_imu_csv, read_reference_csv, write_imu_csv
 from imucal.io.load import load_imu
 
 G0 = mpu6050.G0

@@ -12,10 +12,10 @@ from conftest import assert_one_line_error, run_cli
 from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_mean, clipped_window_means
 from imucal.algo.noise_model import fit_noise
-from imucal.algo.sensor_model import NoiseSettings
 from imucal.analysis.drift import DriftSettings, drift
 from imucal.io.load import load_imu
-from imucal.io.simulator import SimSettings, simulate
+from imucal.sim.sensor_model import NoiseSettings
+from imucal.sim.simulator import SimSettings, simulate
 
 
 def test_identical_to_allantools():

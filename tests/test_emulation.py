@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, run_cli
 
-from imucal.io.session_reader import read_session
+from imucal.session.reader import read_session
 
 PTY = Path("/tmp/simavr-uart0")
 HAVE = Path("/usr/share/arduino/Arduino.mk").exists() and Path("/usr/include/simavr").exists()
@@ -27,8 +27,9 @@ def built(tmp_path_factory):
     p = subprocess.run(["make", "-C", str(fw)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     sim = work / "sim"
-    shutil.copytree(ROOT / "firmware" / "sim", sim)
-    p = subprocess.run(["make", "-C", str(sim)], capture_output=True, text=True, timeout=300)
+    shutil.copytree(ROOT / "firmware" / "sim", sim, ignore=shutil.ignore_patterns("mpu6050_harness"))
+    # -B: always compile the harness from its source, never a stale binary from the tree
+    p = subprocess.run(["make", "-B", "-C", str(sim)], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     return fw / "build-uno" / "imucal_mpu6050.elf", sim / "mpu6050_harness", work
 

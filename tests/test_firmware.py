@@ -26,3 +26,20 @@ def test_firmware_builds(tmp_path):
     hexfile = work / "build-uno" / "imucal_mpu6050.hex"
     assert hexfile.exists() and hexfile.stat().st_size > 10_000
     assert not warnings, warnings  # our own code builds clean
+
+
+SIMAVR = Path("/usr/include/simavr")
+
+
+@pytest.mark.skipif(not SIMAVR.exists() and not os.environ.get("IMUCAL_CI"),
+                    reason="simavr / libsimavr-dev not installed (CI installs them)")
+def test_harness_builds_from_source(tmp_path):
+    """The emulation harness is built from its C source (no binary is tracked), warnings shown."""
+    assert not (ROOT / "firmware" / "sim" / "mpu6050_harness").exists() or \
+        subprocess.run(["git", "-C", str(ROOT), "ls-files", "--error-unmatch",
+                        "firmware/sim/mpu6050_harness"], capture_output=True).returncode != 0
+    work = tmp_path / "sim"
+    shutil.copytree(ROOT / "firmware" / "sim", work, ignore=shutil.ignore_patterns("mpu6050_harness"))
+    proc = subprocess.run(["make", "-B", "-C", str(work)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert (work / "mpu6050_harness").stat().st_size > 5_000

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, run_cli
 
-from imucal.io.session_reader import read_session
+from imucal.session.reader import read_session
 
 README = ROOT / "sample_logs" / "README.md"
 COMMANDS = [ln for ln in README.read_text().splitlines() if ln.startswith("imucal simulate")]

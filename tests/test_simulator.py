@@ -9,11 +9,11 @@ import pytest
 
 from imucal import mpu6050
 from imucal.algo import quaternion as quat
-from imucal.algo.sensor_model import DEFAULT_NOISE, NoiseSettings
 from imucal.io.imu_data import from_session
 from imucal.io.load import load_imu
-from imucal.io.session_reader import read_session
-from imucal.io.simulator import SimSettings, _quantise, simulate
+from imucal.session.reader import read_session
+from imucal.sim.sensor_model import DEFAULT_NOISE, NoiseSettings
+from imucal.sim.simulator import SimSettings, _quantise, simulate
 
 
 def adev_at(x: np.ndarray, rate: float, tau: float) -> np.ndarray:
@@ -126,7 +126,7 @@ def test_sensitivity_quantisation_and_saturation():
 
 
 def _session_from(sim, a):
-    from imucal.io.session import Session
+    from imucal.session.model import Session
 
     return Session(config=sim.config, raw=a["raw"], counter=a["counter"],
                    device_time_us=a["device_time_us"], log_time_ns=a["device_time_us"] * 1000)

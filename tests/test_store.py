@@ -9,10 +9,10 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from imucal.errors import ImucalError, ImucalWarning
-from imucal.io import session_schema as ss
-from imucal.io.session import Pose, SensorConfig, unwrap_counter
-from imucal.io.session_reader import read_session, read_session_reference
-from imucal.io.session_writer import SessionWriter, write_session
+from imucal.session import schema as ss
+from imucal.session.model import Pose, SensorConfig, unwrap_counter
+from imucal.session.reader import read_session, read_session_reference
+from imucal.session.writer import SessionWriter, write_session
 
 
 def random_samples(n: int, seed: int = 0, counter0: int = 0):

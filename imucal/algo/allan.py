@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from imucal.algo._numba import njit, prange
+from imucal._numba import njit, prange
 
 
 @njit(cache=True, parallel=True, nogil=True)

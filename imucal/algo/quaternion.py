@@ -1,4 +1,4 @@
-"""Quaternion arithmetic on arrays. Convention (design.md §2): q = (w, x, y, z), scalar first,
+"""Quaternion arithmetic on arrays. Convention (docs/conventions.md §2): q = (w, x, y, z), scalar first,
 unit norm, rotating sensor-frame vectors into the world frame: v_world = q ⊗ v_sensor ⊗ q*.
 Euler angles are ZYX (yaw ψ, pitch θ, roll φ), in radians.
 
@@ -145,7 +145,7 @@ def integrate(q0: np.ndarray, omega: np.ndarray, dt: np.ndarray) -> np.ndarray:
 
 def inclination_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     """Angle (rad) between estimated and true world vertical seen in the sensor frame
-    (design.md §2): acos(ẑ_S · z_S) with z_S = R(q)ᵀ·(0, 0, 1)."""
+    (docs/conventions.md §2): acos(ẑ_S · z_S) with z_S = R(q)ᵀ·(0, 0, 1)."""
     up = np.array([0.0, 0.0, 1.0])
     a = rotate_inverse(q_est, up)
     b = rotate_inverse(q_true, up)

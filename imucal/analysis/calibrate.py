@@ -113,7 +113,7 @@ class CalibrationResult:
     multi_fit: mp.MultiPositionFit | None = None
 
     def to_json(self) -> dict:
-        """The calibration file object (design.md §3) with imucal's extra keys."""
+        """The calibration file object (docs/conventions.md §3) with imucal's extra keys."""
         s = self.accel_sigma
 
         def sig(i):

@@ -49,8 +49,8 @@ def capture_cmd(
     crash or power cut loses at most one second, and an unplugged cable ends the capture with
     a valid file. Dropped samples are counted from the device's sample counter."""
     from imucal import mpu6050
-    from imucal.io import capture as cap
-    from imucal.io.sources import I2CSource, SerialBinarySource, SerialTextSource, SimSource
+    from imucal.device import capture as cap
+    from imucal.device.sources import I2CSource, SerialBinarySource, SerialTextSource, SimSource
 
     if accel_range not in mpu6050.ACCEL_RANGES:
         raise ImucalError(f"--accel-range must be one of {mpu6050.ACCEL_RANGES}")
@@ -80,7 +80,7 @@ def capture_cmd(
     elif source == "i2c":
         src = I2CSource(bus, addr, accel_range, gyro_range, dlpf, rate)
     elif source == "sim":
-        from imucal.io.simulator import SimSettings
+        from imucal.sim.simulator import SimSettings
 
         src = SimSource(SimSettings(scenario=scenario, rate_hz=rate, accel_range_g=accel_range,
                                     gyro_range_dps=gyro_range, dlpf_cfg=dlpf,

@@ -58,7 +58,7 @@ def load_input(path: Path, accel_unit: str = "mps2", gyro_unit: str = "rads",
                accel_range: int = 2, gyro_range: int = 250,
                calibration: Path | None = None) -> ImuData:
     """Load a session or contract CSV with the shared unit options (and calibration)."""
-    from imucal.io.csv_io import CsvUnits
+    from imucal.io.imu_csv import CsvUnits
     from imucal.io.load import load_imu
 
     if calibration is not None:
@@ -102,7 +102,7 @@ def load_reference(data: ImuData, reference: Path | None):
     """Ground truth on the data's samples: a reference CSV (t, qw, qx, qy, qz) when given,
     else the session's own truth (simulated sessions), else None."""
     from imucal.analysis.fuse import reference_on
-    from imucal.io.csv_io import read_reference_csv
+    from imucal.io.imu_csv import read_reference_csv
 
     if reference is None:
         return reference_on(data)

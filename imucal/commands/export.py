@@ -40,7 +40,7 @@ def export_cmd(
     Values are at the nominal sensitivities of the configured ranges (no calibration).
     Time t is in seconds from the first sample, from the device's sample counter (jitter
     removed); dropped samples leave gaps in t."""
-    from imucal.io.csv_io import write_imu_csv, write_reference_csv
+    from imucal.io.imu_csv import write_imu_csv, write_reference_csv
 
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
     if reference is not None and data.truth_q is None:

@@ -29,8 +29,8 @@ def info_cmd(
 
     Shows the sample count, duration and measured rate, the dropped samples and where the gaps
     are, the sensor configuration, channels, ground truth, and whether the file was cut short."""
-    from imucal.io.csv_io import CsvUnits
-    from imucal.io.session_info import describe
+    from imucal.analysis.info import describe
+    from imucal.io.imu_csv import CsvUnits
 
     info = describe(session, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range))
     if info.get("truncated"):

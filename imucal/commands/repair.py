@@ -21,8 +21,8 @@ def repair_cmd(
     """Recover a session cut short by a crash, power loss or an unplugged cable.
 
     Every complete chunk is kept (CRC-checked) and written as a complete, indexed file."""
-    from imucal.io.session_reader import read_session, truncation_reason
-    from imucal.io.session_writer import write_session
+    from imucal.session.reader import read_session, truncation_reason
+    from imucal.session.writer import write_session
 
     if output.exists() and output.resolve() == broken.resolve():
         raise ImucalError("the output is the input file; write the repaired copy elsewhere")

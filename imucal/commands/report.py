@@ -48,9 +48,9 @@ def report_cmd(
     intervals and pose norms, calibration with 1σ, Allan deviation and noise, drift over time
     and temperature, attitude against the reference, and the gain sweep."""
     from imucal.analysis.fuse import FuseResult
+    from imucal.analysis.info import describe
     from imucal.commands.common import load_input, load_reference
     from imucal.io.calibration_file import read_calibration
-    from imucal.io.session_info import describe
     from imucal.report.html_report import Report
     from imucal.report.session_report import (
         add_sections,
@@ -129,7 +129,6 @@ def demo_cmd(
     from imucal.io.calibration_file import Calibration, apply_calibration, write_calibration
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.load import load_imu
-    from imucal.io.simulator import SimSettings, simulate
     from imucal.report.html_report import Report
     from imucal.report.session_report import (
         ReportContent,
@@ -139,6 +138,7 @@ def demo_cmd(
         write_html,
         write_summary,
     )
+    from imucal.sim.simulator import SimSettings, simulate
 
     t0 = time.perf_counter()
     output.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,4 @@
-"""The attitude CSV (design.md §3): t, roll_deg, pitch_deg, yaw_deg, qw, qx, qy, qz."""
+"""The attitude CSV (docs/conventions.md §3): t, roll_deg, pitch_deg, yaw_deg, qw, qx, qy, qz."""
 
 from __future__ import annotations
 

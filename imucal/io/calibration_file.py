@@ -1,4 +1,4 @@
-"""The calibration file (design.md §3): read, write and apply.
+"""The calibration file (docs/conventions.md §3): read, write and apply.
 
     corrected = matrix @ (measured − bias)
 

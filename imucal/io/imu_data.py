@@ -8,7 +8,7 @@ import numpy as np
 
 from imucal import mpu6050
 from imucal.algo.timebase import fit_timebase
-from imucal.io.session import SensorConfig, Session, unwrap_counter
+from imucal.session.model import SensorConfig, Session, unwrap_counter
 
 
 @dataclass

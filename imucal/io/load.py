@@ -6,10 +6,10 @@ import warnings
 from pathlib import Path
 
 from imucal.errors import ImucalError
-from imucal.io import mcap_records
-from imucal.io.csv_io import CsvUnits, read_imu_csv
+from imucal.io.imu_csv import CsvUnits, read_imu_csv
 from imucal.io.imu_data import ImuData, from_session
-from imucal.io.session_reader import read_session
+from imucal.session import records as mcap_records
+from imucal.session.reader import read_session
 
 
 def is_session_file(path: Path) -> bool:

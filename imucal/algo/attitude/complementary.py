@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
+from imucal._numba import njit
 from imucal.algo import quaternion as quat
-from imucal.algo._numba import njit
 from imucal.algo.attitude.tilt import tilt_angles
 
 

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
+from imucal._numba import njit
 from imucal.algo import quaternion as quat
-from imucal.algo._numba import njit
 
 
 @njit(cache=True, nogil=True)

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from imucal.algo._numba import njit
+from imucal._numba import njit
 
 
 @njit(cache=True, nogil=True)

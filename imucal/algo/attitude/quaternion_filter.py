@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imucal.algo._numba import njit
+from imucal._numba import njit
 
 
 @dataclass(frozen=True)

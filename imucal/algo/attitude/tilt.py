@@ -1,4 +1,4 @@
-"""Tilt from the accelerometer alone (design.md §2): roll = atan2(ay, az),
+"""Tilt from the accelerometer alone (docs/conventions.md §2): roll = atan2(ay, az),
 pitch = atan2(−ax, √(ay² + az²)); yaw is unknown (0)."""
 
 from __future__ import annotations

@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from imucal import mpu6050
+from imucal.device import serial_protocol as sp
 from imucal.errors import ImucalError
-from imucal.io import serial_protocol as sp
-from imucal.io.session import SensorConfig
+from imucal.session.model import SensorConfig
 
 
 class DeviceGone(Exception):
@@ -197,7 +197,7 @@ class I2CSource:
     def __init__(self, bus, address: int, accel_range_g: int, gyro_range_dps: int, dlpf: int,
                  rate_hz: float, clock=time.monotonic_ns) -> None:
         """``clock`` (ns) times the reads: it estimates the samples an overflow lost."""
-        from imucal.io.mpu6050_i2c import Mpu6050
+        from imucal.device.i2c import Mpu6050
 
         self.clock = clock
         if isinstance(bus, int):
@@ -263,7 +263,7 @@ class SimSource:
     """The simulator streamed in real time (``speed`` × real time)."""
 
     def __init__(self, settings, speed: float = 1.0) -> None:
-        from imucal.io.simulator import simulate
+        from imucal.sim.simulator import simulate
 
         self.sim = simulate(settings)
         self.config = self.sim.config
@@ -307,7 +307,7 @@ class SimSource:
 
 
 def _slice_block(b, sel):
-    from imucal.io.simulator import SimBlock
+    from imucal.sim.simulator import SimBlock
 
     return SimBlock(b.raw[sel], b.counter[sel], b.device_time_us[sel], b.log_time_ns[sel],
                     b.q[sel], b.omega[sel], b.t[sel])

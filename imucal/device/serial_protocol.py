@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imucal.algo._numba import njit
+from imucal._numba import njit
 
 SYNC = b"\xa5\x5a"
 T_SAMPLE, T_CONFIG, T_STATUS = 0x01, 0x02, 0x03

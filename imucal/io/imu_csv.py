@@ -1,4 +1,4 @@
-"""The contract CSV (design.md §3): read with unit options, write in SI units."""
+"""The contract CSV (docs/conventions.md §3): read with unit options, write in SI units."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ GYRO_UNITS = ("rads", "dps", "counts")
 
 @dataclass
 class CsvUnits:
-    """How to read a contract CSV's values (design.md §3)."""
+    """How to read a contract CSV's values (docs/conventions.md §3)."""
 
     accel_unit: str = "mps2"
     gyro_unit: str = "rads"

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from imucal import __version__
-from imucal.io import mcap_records as mr
-from imucal.io import session_schema as ss
-from imucal.io.session import Pose, SensorConfig
+from imucal.session import records as mr
+from imucal.session import schema as ss
+from imucal.session.model import Pose, SensorConfig
 
 SAMPLE_CHANNEL = 1
 TRUTH_CHANNEL = 2
@@ -253,7 +253,7 @@ class SessionWriter:
 
 
 def write_session(path: str | Path, session, compression: str = DEFAULT_COMPRESSION) -> None:
-    """Write a whole :class:`~imucal.io.session.Session` (e.g. one recovered by the reader)."""
+    """Write a whole :class:`~imucal.session.model.Session` (e.g. one recovered by the reader)."""
     truth = session.truth
     with SessionWriter(path, session.config, truth_params=session.truth_params,
                        with_truth=truth is not None, compression=compression) as w:

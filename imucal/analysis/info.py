@@ -1,4 +1,4 @@
-"""What `imucal info` reports about a recording (contract keys in design.md §3)."""
+"""What `imucal info` reports about a recording (contract keys in docs/conventions.md §3)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from imucal.io.csv_io import CsvUnits
+from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import from_session
 from imucal.io.load import is_session_file, load_imu
-from imucal.io.session_reader import read_session, truncation_reason
+from imucal.session.reader import read_session, truncation_reason
 
 
 def describe(path: str | Path, units: CsvUnits | None = None) -> dict:

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from imucal import mpu6050
-from imucal.io.session import Pose
-from imucal.io.session_writer import SessionWriter
-from imucal.io.sources import Chunk, DeviceGone
+from imucal.device.sources import Chunk, DeviceGone
+from imucal.session.model import Pose
+from imucal.session.writer import SessionWriter
 
 
 @dataclass

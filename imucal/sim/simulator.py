@@ -4,8 +4,8 @@ The sensor is modelled as the chip works: an internal 1 kHz sample clock (with i
 error), the DLPF (2nd-order low-pass at the configured bandwidth) applied at that rate, decimation
 by SMPLRT_DIV + 1, int16 quantisation and saturation at the full-scale range. Errors, noise, bias
 random walk, temperature dependence, the Earth's rotation and local gravity come from
-:mod:`imucal.algo.sensor_model` and :mod:`imucal.algo.gravity`; motion from
-:mod:`imucal.algo.trajectory`. Generation runs in fixed blocks, so a session of any length (or a
+:mod:`imucal.sim.sensor_model` and :mod:`imucal.algo.gravity`; motion from
+:mod:`imucal.sim.trajectory`. Generation runs in fixed blocks, so a session of any length (or a
 live stream for ``imucal capture --source sim``) is made in bounded memory.
 """
 
@@ -23,8 +23,10 @@ from scipy import signal
 from imucal import mpu6050
 from imucal.algo import gravity as grav
 from imucal.algo import quaternion as quat
-from imucal.algo import trajectory as tj
-from imucal.algo.sensor_model import (
+from imucal.errors import ImucalError
+from imucal.session.model import Pose, SensorConfig
+from imucal.sim import trajectory as tj
+from imucal.sim.sensor_model import (
     DATASHEET_TOLERANCES,
     DEFAULT_NOISE,
     NoiseSettings,
@@ -32,8 +34,6 @@ from imucal.algo.sensor_model import (
     random_walk_steps,
     white_sigma,
 )
-from imucal.errors import ImucalError
-from imucal.io.session import Pose, SensorConfig
 
 SCENARIOS = ("static", "six-position", "multi-position", "flight")
 INTERNAL_RATE_HZ = 1000.0
@@ -352,7 +352,7 @@ class Simulation:
     def write(self, path: str | Path, compression: str | None = None, progress=None) -> int:
         """Simulate into a session file; returns the number of samples written.
         ``progress(n)`` is called with the samples done so far."""
-        from imucal.io.session_writer import DEFAULT_COMPRESSION, SessionWriter
+        from imucal.session.writer import DEFAULT_COMPRESSION, SessionWriter
 
         n = 0
         t0_epoch_ns = self.start_ns

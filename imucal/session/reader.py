@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from imucal.errors import ImucalError, ImucalWarning
-from imucal.io import mcap_records as mr
-from imucal.io import session_schema as ss
-from imucal.io.session import Pose, SensorConfig, Session, Truth
+from imucal.session import records as mr
+from imucal.session import schema as ss
+from imucal.session.model import Pose, SensorConfig, Session, Truth
 
 _SAMPLE_FIELDS = {"raw": ("<i2", (7,)), "counter": ("<u4", ()), "device_time_us": ("<u8", ()),
                   "log_time": ("<u8", ())}
