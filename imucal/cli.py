@@ -56,15 +56,61 @@ def _register() -> None:
 _register()
 
 
-def main() -> None:
-    """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
-    debug = bool(os.environ.get("IMUCAL_DEBUG"))
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings for users (ImucalWarning) as one line; library warnings (NumPy's invalid
+    value, matplotlib's) are not the user's business and are dropped (IMUCAL_DEBUG shows them)."""
+    from imucal.errors import ImucalWarning
+
+    if issubclass(category, ImucalWarning):
+        print(f"imucal: warning: {_one_line(message)}", file=sys.stderr)
+
+
+def _click_exceptions():
+    """click's exception classes as Typer raises them (recent Typer vendors click)."""
     try:
-        app()  # standalone: Typer reports usage errors itself (exit code 2)
+        from typer._click import exceptions
+    except ImportError:  # Typer that uses click itself
+        from click import exceptions
+    return exceptions
+
+
+def main() -> None:
+    """Entry point: user errors become one line on stderr and exit code 2, never a traceback.
+
+    The boundary (docs/conventions.md §3): ImucalError and usage errors are one line with exit
+    code 2; OS errors (a missing folder, no permission, a full disk) are worded as such, not
+    as internal errors; anything else is an internal error with a hint to report it."""
+    import warnings
+
+    click = _click_exceptions()
+    debug = bool(os.environ.get("IMUCAL_DEBUG"))
+    if not debug:
+        warnings.showwarning = _show_warning
+    try:
+        rv = app(standalone_mode=False, prog_name="imucal")
+        sys.exit(rv if isinstance(rv, int) else 0)
+    except click.NoArgsIsHelpError as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.UsageError as exc:
+        cmd = exc.ctx.command_path if exc.ctx is not None else "imucal"
+        print(f"imucal: error: {_one_line(exc.format_message())} (`{cmd} --help` lists the "
+              "options)", file=sys.stderr)
+        sys.exit(2)
+    except click.ClickException as exc:
+        print(f"imucal: error: {_one_line(exc.format_message())}", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except (getattr(click, "Abort", typer.Abort), typer.Abort):
+        print("imucal: aborted", file=sys.stderr)
+        sys.exit(1)
     except ImucalError as exc:
         if debug:
             raise
-        print(f"imucal: error: {exc}", file=sys.stderr)
+        print(f"imucal: error: {_one_line(exc)}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("imucal: interrupted", file=sys.stderr)
@@ -75,9 +121,21 @@ def main() -> None:
         print("imucal: error: out of memory; process a shorter session or fewer samples",
               file=sys.stderr)
         sys.exit(1)
+    except OSError as exc:
+        if debug:
+            raise
+        from imucal.io.output import describe_os_error
+
+        print(f"imucal: error: {_one_line(describe_os_error(exc))}", file=sys.stderr)
+        sys.exit(2)
+    except RecursionError:
+        if debug:
+            raise
+        print("imucal: error: an input is nested too deeply to read", file=sys.stderr)
+        sys.exit(2)
     except Exception as exc:  # noqa: BLE001 - the promise is: no traceback for users
         if debug:
             raise
-        print(f"imucal: internal error: {type(exc).__name__}: {exc} "
+        print(f"imucal: internal error: {type(exc).__name__}: {_one_line(exc)} "
               "(set IMUCAL_DEBUG=1 for a traceback, and please report it)", file=sys.stderr)
         sys.exit(1)

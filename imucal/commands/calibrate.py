@@ -83,6 +83,9 @@ def calibrate_cmd(
     writes the calibration file that every analysis command takes with --calibration."""
     from imucal.analysis.calibrate import CalibrationSettings, calibrate, i2cdevlib_offsets
     from imucal.io.calibration_file import write_calibration
+    from imucal.io.output import atomic_output, check_outputs
+
+    check_outputs({"-o": output}, [session])
 
     if export is not None and export not in EXPORTS:
         raise ImucalError(f"--export must be one of {', '.join(EXPORTS)}")
@@ -104,7 +107,8 @@ def calibrate_cmd(
     if export == "i2cdevlib":
         obj["i2cdevlib"] = i2cdevlib_offsets(result)
     if output is not None:
-        write_calibration(output, obj)
+        with atomic_output(output) as tmp:
+            write_calibration(tmp, obj)
     for w in result.warnings:
         warn(w)
     if json_out:

@@ -55,6 +55,9 @@ def drift_cmd(
     from imucal.algo.clipped_stats import BASIC_VALUES, ClipSettings
     from imucal.analysis.drift import DriftSettings, drift
     from imucal.io.kalibr import write_kalibr_yaml
+    from imucal.io.output import atomic_output, check_outputs
+
+    check_outputs({"--kalibr": kalibr}, [session, calibration])
 
     if basic not in BASIC_VALUES:
         raise ImucalError(f"--basic must be one of {', '.join(BASIC_VALUES)}")
@@ -69,7 +72,8 @@ def drift_cmd(
         note = f"from {data.name}"
         if result.dlpf_cfg is not None:
             note += f"; DLPF_CFG {result.dlpf_cfg} (check its bandwidth against update_rate)"
-        write_kalibr_yaml(kalibr, result.kalibr(), note=note)
+        with atomic_output(kalibr) as tmp:
+            write_kalibr_yaml(tmp, result.kalibr(), note=note)
     if json_out:
         print_json(obj)
         return

@@ -41,18 +41,19 @@ def export_cmd(
     Time t is in seconds from the first sample, from the device's sample counter (jitter
     removed); dropped samples leave gaps in t."""
     from imucal.io.imu_csv import write_imu_csv, write_reference_csv
+    from imucal.io.output import atomic_output, check_outputs
 
+    check_outputs({"-o": output, "--reference": reference}, [session, calibration])
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
     if reference is not None and data.truth_q is None:
         raise ImucalError(f"{session.name} has no ground truth; drop --reference")
-    for p in (output, reference):
-        if p is not None and p.resolve() == session.resolve():
-            raise ImucalError(f"{p} is the input file; choose another output name")
-    write_imu_csv(output, data)
+    with atomic_output(output) as tmp:
+        write_imu_csv(tmp, data)
     msg = f"[green]wrote[/] {output} ({data.n} samples)"
     if reference is not None:
         ok = np.isfinite(data.truth_q[:, 0])
-        write_reference_csv(reference, data.t[ok], data.truth_q[ok])
+        with atomic_output(reference) as tmp:
+            write_reference_csv(tmp, data.t[ok], data.truth_q[ok])
         msg += f" and {reference} ({int(ok.sum())} reference attitudes)"
     console.print(msg)
 

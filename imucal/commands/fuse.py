@@ -74,7 +74,9 @@ def fuse_cmd(
         inflight_drift,
     )
     from imucal.io.attitude_csv import write_attitude_csv
+    from imucal.io.output import atomic_output, check_outputs
 
+    check_outputs({"-o": output}, [session, reference, calibration])
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
     settings = FuseSettings(method=method, gain=gain, order=order, time_constant=time_constant,
                             form=form, tau=tau, kinematics=kinematics)
@@ -86,7 +88,8 @@ def fuse_cmd(
     q_true = load_reference(data, reference)
     rmse = inclination_rmse_deg(result.q, q_true) if q_true is not None else None
     if output is not None:
-        write_attitude_csv(output, data.t, result.q)
+        with atomic_output(output) as tmp:
+            write_attitude_csv(tmp, data.t, result.q)
     td, dr = inflight_drift(result.q, data.gyro, data.t)
     roll, pitch, yaw = result.euler_deg()
     obj = {

@@ -9,7 +9,6 @@ from typing import Annotated
 import typer
 
 from imucal.commands.common import console
-from imucal.errors import ImucalError
 
 
 def repair_cmd(
@@ -21,15 +20,16 @@ def repair_cmd(
     """Recover a session cut short by a crash, power loss or an unplugged cable.
 
     Every complete chunk is kept (CRC-checked) and written as a complete, indexed file."""
+    from imucal.io.output import atomic_output, check_outputs
     from imucal.session.reader import read_session, truncation_reason
     from imucal.session.writer import write_session
 
-    if output.exists() and output.resolve() == broken.resolve():
-        raise ImucalError("the output is the input file; write the repaired copy elsewhere")
+    check_outputs({"-o": output}, [broken])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         session = read_session(broken, verify=True)
-    write_session(output, session)
+    with atomic_output(output) as tmp:
+        write_session(tmp, session)
     if session.truncated:
         problem = truncation_reason(session)
         console.print(

@@ -51,6 +51,7 @@ def report_cmd(
     from imucal.analysis.info import describe
     from imucal.commands.common import load_input, load_reference
     from imucal.io.calibration_file import read_calibration
+    from imucal.io.output import atomic_output, check_outputs
     from imucal.report.html_report import Report
     from imucal.report.session_report import (
         add_sections,
@@ -66,6 +67,8 @@ def report_cmd(
         raise ImucalError("-o must end in .html or .csv")
     if attitude is not None and method is not None:
         raise ImucalError("give --attitude or --method, not both")
+    check_outputs({"-o": output, "--summary": summary},
+                  [session, calibration, attitude, reference])
     raw = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
     cal = read_calibration(calibration) if calibration is not None else None
     q_true = load_reference(raw, reference)
@@ -76,13 +79,16 @@ def report_cmd(
     content = analyse(raw, info=info, calibration=cal, attitude=att, method=method,
                       q_true=q_true)
     if suffix == ".csv":
-        write_csv(output, content)
+        with atomic_output(output) as tmp:
+            write_csv(tmp, content)
     else:
         rep = Report(f"imucal report: {raw.name}", f"from {session.name}")
         add_sections(rep, content)
-        write_html(output, rep)
+        with atomic_output(output) as tmp:
+            write_html(tmp, rep)
     if summary is not None:
-        write_summary(summary, summary_rows(content, raw.name))
+        with atomic_output(summary) as tmp:
+            write_summary(tmp, summary_rows(content, raw.name))
     console.print(f"[green]wrote[/] {output}" + (f" and {summary}" if summary else ""))
     if content.calibration_note and content.calibration is None and raw.poses:
         console.print(f"  note: no calibration section: {content.calibration_note}")

@@ -59,14 +59,17 @@ def simulate_cmd(
         samples_per_pose=samples_per_pose, dlpf_cfg=dlpf, accel_range_g=accel_range,
         gyro_range_dps=gyro_range, latitude_deg=latitude, gaps=gaps, errors=not ideal,
     )
+    from imucal.io.output import atomic_output
+
     sim = simulate(settings)
     output.parent.mkdir(parents=True, exist_ok=True)
     with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
                   TimeRemainingColumn(), console=console, transient=True,
                   disable=sim.n_out < 200_000) as progress:
         task = progress.add_task(scenario, total=sim.n_out)
-        n = sim.write(output, compression="" if compression == "none" else compression,
-                      progress=lambda k: progress.update(task, completed=k))
+        with atomic_output(output) as tmp:
+            n = sim.write(tmp, compression="" if compression == "none" else compression,
+                          progress=lambda k: progress.update(task, completed=k))
     cfg = sim.config
     console.print(
         f"[green]wrote[/] {output}: {scenario}, {n} samples, "

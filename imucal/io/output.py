@@ -1,0 +1,135 @@
+"""Output safety: the one place every command's outputs go through.
+
+Two promises (docs/conventions.md §3, "never overwrite or lose recorded data"):
+
+* :func:`check_outputs` refuses, before anything is read or written, an output that is one of
+  the command's inputs — the same path, another spelling of it (``./f.mcap``, ``a/../f.mcap``),
+  a symbolic link to it or a hard link of it (compared by device and inode) — or two outputs
+  that are the same file.
+* :func:`atomic_output` writes to a temporary file beside the target and renames it into place
+  only when the writing finished: an interrupted or failed write leaves the old file as it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+import uuid
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+
+from imucal.errors import ImucalError
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    """(device, inode) of the file a path leads to (following links), or None if none."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether two paths name one file: same inode (hard links, symlinks, any spelling), or —
+    when neither exists yet — the same normalised absolute path."""
+    ia, ib = _identity(Path(a)), _identity(Path(b))
+    if ia is not None and ib is not None:
+        return ia == ib
+    if ia is None and ib is None:
+        return os.path.normpath(os.path.abspath(a)) == os.path.normpath(os.path.abspath(b))
+    return False
+
+
+def check_outputs(outputs: Mapping[str, str | Path | None],
+                  inputs: Iterable[str | Path | None]) -> None:
+    """Refuse outputs that are inputs, or that are each other (``outputs``: option name → path;
+    ``None`` entries are skipped). Raises ImucalError naming both and the fix."""
+    ins = [Path(p) for p in inputs if p is not None]
+    outs = [(name, Path(p)) for name, p in outputs.items() if p is not None]
+    for name, out in outs:
+        for inp in ins:
+            if same_file(out, inp):
+                how = "is" if os.path.abspath(out) == os.path.abspath(inp) else \
+                    "is the same file as"
+                raise ImucalError(
+                    f"{name} {out} {how} the input {inp}: writing it would destroy the input; "
+                    "choose another output name (nothing was written)")
+    for i, (name, out) in enumerate(outs):
+        for other_name, other in outs[i + 1:]:
+            if same_file(out, other):
+                raise ImucalError(
+                    f"{name} {out} and {other_name} {other} are the same file; give them "
+                    "different names (nothing was written)")
+
+
+def temporary_name(path: Path) -> Path:
+    """A hidden, unique name beside ``path`` that keeps its suffix (writers that choose a
+    format or compression by the suffix behave the same)."""
+    return path.with_name(f".{path.stem}.{uuid.uuid4().hex[:8]}.part{path.suffix}")
+
+
+def _is_special(path: Path) -> bool:
+    """An existing output that is not a regular file (/dev/null, /dev/stdout, a FIFO) is
+    written in place: renaming over a device would replace the device."""
+    try:
+        return not stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path) -> Iterator[Path]:
+    """Yield the path to write to; on success it becomes ``path`` (synced, renamed into place),
+    on any error it is removed and ``path`` is untouched. OS errors (a missing folder, no
+    permission, a full disk) become an ImucalError naming ``path``."""
+    path = Path(path)
+    if path.is_dir():
+        raise ImucalError(f"{path} is a directory; give a file name for the output")
+    if _is_special(path):
+        try:
+            yield path
+        except OSError as exc:
+            raise ImucalError(describe_os_error(exc, path)) from None
+        return
+    tmp = temporary_name(path)
+    try:
+        yield tmp
+        if not tmp.exists():  # the writer wrote nothing
+            tmp.touch()
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise ImucalError(describe_os_error(exc, path)) from None
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def describe_os_error(exc: OSError, path: str | Path | None = None) -> str:
+    """An OS error on a path, as a user reads it: which file, what is wrong, the usual fix."""
+    import errno
+
+    where = path if path is not None else exc.filename
+    if isinstance(where, bytes):
+        where = where.decode(errors="replace")
+    reason = {
+        errno.ENOENT: "no such file or folder (create the folder first, or choose another path)",
+        errno.EACCES: "permission denied (choose a place you may write to)",
+        errno.EPERM: "operation not permitted (choose a place you may write to)",
+        errno.EROFS: "the file system is read-only (write somewhere else)",
+        errno.ENOSPC: "no space left on the device (free space, or write somewhere else)",
+        errno.EDQUOT: "disk quota exceeded (free space, or write somewhere else)",
+        errno.EISDIR: "is a directory (give a file name)",
+        errno.ENOTDIR: "a part of the path is not a folder",
+        errno.ENAMETOOLONG: "the name is too long",
+    }.get(exc.errno if exc.errno is not None else -1, exc.strerror or str(exc))
+    return f"{where}: {reason}" if where else reason
