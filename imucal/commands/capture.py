@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from imucal.commands.common import console, warn
+from imucal.commands.common import RosImuFlag, console, warn
 from imucal.errors import ImucalError
 
 
@@ -42,6 +42,7 @@ def capture_cmd(
     samples_per_pose: Annotated[int, typer.Option(help="Samples per guided pose.")] = 4000,
     scenario: Annotated[str, typer.Option(help="sim source: the simulated scenario.")] = "static",
     speed: Annotated[float, typer.Option(help="sim source: × real time.")] = 1.0,
+    ros_imu: RosImuFlag = False,
 ) -> None:
     """Record an MPU-6050 into a session file, with a live display.
 
@@ -98,9 +99,9 @@ def capture_cmd(
         if guided is not None:
             stats = cap.guided(src, output, guided, poses, samples_per_pose,
                                say=lambda s: console.print(f"[bold cyan]▶[/] {s}"),
-                               stop=lambda: stopping["flag"])
+                               stop=lambda: stopping["flag"], ros_imu=ros_imu)
         else:
-            stats = _record_live(cap, src, output, duration, lambda: stopping["flag"])
+            stats = _record_live(cap, src, output, duration, lambda: stopping["flag"], ros_imu)
     finally:
         signal.signal(signal.SIGTERM, old)
     for e in dict.fromkeys(stats.events):
@@ -114,7 +115,7 @@ def capture_cmd(
                   f"dropped, {stats.overflows} FIFO overflow(s), {stats.poses} pose(s); {how}")
 
 
-def _record_live(cap, src, output, duration, stop):
+def _record_live(cap, src, output, duration, stop, ros_imu: bool = False):
     from rich.live import Live
     from rich.table import Table
 
@@ -135,9 +136,10 @@ def _record_live(cap, src, output, duration, stop):
         return t
 
     if not sys.stdout.isatty():
-        return cap.record(src, output, duration, stop)
+        return cap.record(src, output, duration, stop, ros_imu=ros_imu)
     with Live(table(cap.CaptureStats()), console=console, refresh_per_second=4) as live:
-        return cap.record(src, output, duration, stop, on_update=lambda s: live.update(table(s)))
+        return cap.record(src, output, duration, stop, on_update=lambda s: live.update(table(s)),
+                          ros_imu=ros_imu)
 
 
 def register(app) -> None:

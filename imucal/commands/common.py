@@ -49,6 +49,11 @@ CalibrationPath = Annotated[
     typer.Option("--calibration", help="Apply this calibration file (from `imucal calibrate -o`) "
                  "to the samples first.", show_default=False),
 ]
+RosImuFlag = Annotated[
+    bool, typer.Option("--ros-imu", help="Also write every sample as a standard "
+                       "sensor_msgs/msg/Imu in SI on /imu/data, for ROS tools (Kalibr, "
+                       "allan_variance_ros, ros2 bag).")
+]
 JsonFlag = Annotated[
     bool, typer.Option("--json", help="Print exactly one JSON object on stdout, nothing else.")
 ]

@@ -73,7 +73,7 @@ def drift_cmd(
         if result.dlpf_cfg is not None:
             note += f"; DLPF_CFG {result.dlpf_cfg} (check its bandwidth against update_rate)"
         with atomic_output(kalibr) as tmp:
-            write_kalibr_yaml(tmp, result.kalibr(), note=note)
+            write_kalibr_yaml(tmp, result.kalibr(), topic=data.ros_topic, note=note)
     if json_out:
         print_json(obj)
         return

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from imucal.commands.common import console
+from imucal.commands.common import RosImuFlag, console
 from imucal.errors import ImucalError
 
 
@@ -41,6 +41,7 @@ def simulate_cmd(
                                         "cross-axis errors (noise stays).")] = False,
     compression: Annotated[str, typer.Option(help="Chunk compression: lz4, zstd or none.")]
     = "lz4",
+    ros_imu: RosImuFlag = False,
 ) -> None:
     """Simulate an MPU-6050 recording, with its ground truth, into a session file.
 
@@ -69,7 +70,7 @@ def simulate_cmd(
         task = progress.add_task(scenario, total=sim.n_out)
         with atomic_output(output) as tmp:
             n = sim.write(tmp, compression="" if compression == "none" else compression,
-                          progress=lambda k: progress.update(task, completed=k))
+                          progress=lambda k: progress.update(task, completed=k), ros_imu=ros_imu)
     cfg = sim.config
     console.print(
         f"[green]wrote[/] {output}: {scenario}, {n} samples, "

@@ -37,8 +37,9 @@ class Recorder:
     """Writes chunks to the session, counts gaps from the device counter, keeps the last
     second for stillness and the rate."""
 
-    def __init__(self, path: Path, config, flush_s: float = 1.0, chunk_samples: int = 4096):
-        self.writer = SessionWriter(path, config, chunk_samples=chunk_samples)
+    def __init__(self, path: Path, config, flush_s: float = 1.0, chunk_samples: int = 4096,
+                 ros_imu: bool = False):
+        self.writer = SessionWriter(path, config, chunk_samples=chunk_samples, ros_imu=ros_imu)
         self.config = config
         self.flush_s = flush_s
         self.last_flush = time.monotonic()
@@ -141,10 +142,11 @@ class Recorder:
 def record(source, path: Path, duration: float | None = None,
            stop: Callable[[], bool] = lambda: False,
            on_update: Callable[[CaptureStats], None] | None = None,
-           flush_s: float = 1.0) -> CaptureStats:
+           flush_s: float = 1.0, ros_imu: bool = False) -> CaptureStats:
     """Record until ``duration`` (s), ``stop()`` or the device ends; the file is always closed
-    valid. Returns the statistics (``ended_by`` says why it stopped)."""
-    rec = Recorder(path, source.config, flush_s)
+    valid. Returns the statistics (``ended_by`` says why it stopped). ``ros_imu`` also writes
+    the standard sensor_msgs/msg/Imu channel /imu/data (docs/session-format.md)."""
+    rec = Recorder(path, source.config, flush_s, ros_imu=ros_imu)
     try:
         while True:
             if stop():
@@ -178,13 +180,14 @@ SIX = [("z up", (0, 0, 1)), ("z down", (0, 0, -1)), ("x up", (1, 0, 0)), ("x dow
 
 def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
            say: Callable[[str], None], stop: Callable[[], bool] = lambda: False,
-           still_timeout_s: float = 120.0, repeat_deg: float = 20.0) -> CaptureStats:
+           still_timeout_s: float = 120.0, repeat_deg: float = 20.0,
+           ros_imu: bool = False) -> CaptureStats:
     """Guided pose capture: tell the user how to place the sensor, wait until it is still,
     record ``samples_per_pose`` samples, check it stayed still and is a new orientation, and
     annotate the pose. ``say`` shows instructions (the console, or a test script)."""
     from imucal.algo.six_position import orientation_of
 
-    rec = Recorder(path, source.config)
+    rec = Recorder(path, source.config, ros_imu=ros_imu)
     plan = SIX if mode == "six-position" else [(f"pose {i + 1}", None) for i in range(poses)]
     ups: list[np.ndarray] = []
     k = 0

@@ -9,6 +9,7 @@ import numpy as np
 from imucal import mpu6050
 from imucal.algo.timebase import fit_timebase
 from imucal.session.model import SensorConfig, Session, unwrap_counter
+from imucal.session.schema import ROS_IMU_TOPIC
 
 
 @dataclass
@@ -47,6 +48,14 @@ class ImuData:
     saturated: np.ndarray | None = None
     """N×6 bool: the raw count sat at an int16 limit (sessions only)."""
     notes: list[str] = field(default_factory=list)
+    ros_topic: str | None = None
+    """The ROS topic that carries these samples as sensor_msgs/msg/Imu in SI, if the file has one
+    (a session written with --ros-imu, a ROS 2 bag): what Kalibr's imu.yaml names."""
+    log_reference_q: np.ndarray | None = None
+    """N×4: a flight log's own attitude estimate (PX4 vehicle_attitude, ArduPilot ATT/AHR2) on
+    the samples, converted to sensor → ENU (docs/conventions.md §2); ``--reference log``."""
+    log_info: dict | None = None
+    """What a flight log / bag held and which source was read (imucal.logs.common.LogInfo)."""
 
     @property
     def n(self) -> int:
@@ -120,6 +129,8 @@ def from_session(session: Session, name: str = "") -> ImuData:
         poses=poses,
         saturated=saturated,
         notes=notes,
+        ros_topic=ROS_IMU_TOPIC if any(c.get("topic") == ROS_IMU_TOPIC and c.get("messages")
+                                       for c in session.channels) else None,
     )
 
 

@@ -4,10 +4,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+DEFAULT_TOPIC = "/imu/data"
+"""The sensor_msgs/msg/Imu channel of sessions written with --ros-imu (docs/session-format.md)."""
 
-def write_kalibr_yaml(path: str | Path, values: dict, topic: str = "/imu/raw",
+
+def write_kalibr_yaml(path: str | Path, values: dict, topic: str | None = None,
                       note: str = "") -> None:
-    """values: accelerometer_/gyroscope_ noise_density and random_walk, update_rate."""
+    """values: accelerometer_/gyroscope_ noise_density and random_walk, update_rate.
+
+    ``topic``: the sensor_msgs/msg/Imu topic holding the samples (ImuData.ros_topic); when the
+    input has none, the file names /imu/data and says how to get that channel (Kalibr cannot
+    read /imu/raw, the raw counts)."""
 
     def num(v):
         return "null" if v is None else f"{v:.6e}"
@@ -19,6 +26,10 @@ def write_kalibr_yaml(path: str | Path, values: dict, topic: str = "/imu/raw",
     ]
     if note:
         lines.append(f"# {note}")
+    if topic is None:
+        lines.append(f"# The input has no sensor_msgs/Imu topic: record with --ros-imu, or "
+                     f"`imucal import LOG --ros-imu`, to get {DEFAULT_TOPIC}.")
+        topic = DEFAULT_TOPIC
     lines += [
         "",
         "# Accelerometers",

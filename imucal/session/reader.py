@@ -28,6 +28,8 @@ from imucal.session.model import Pose, SensorConfig, Session, Truth
 
 _SAMPLE_FIELDS = {"raw": ("<i2", (7,)), "counter": ("<u4", ()), "device_time_us": ("<u8", ()),
                   "log_time": ("<u8", ())}
+_ROS_IMU_FIELDS = {"log_time": ("<u8", ())}
+"""/imu/data duplicates /imu/raw in SI: only counted, never decoded (the raw counts are the data)."""
 _TRUTH_FIELDS = {"q": ("<f8", (4,)), "omega": ("<f8", (3,)), "counter": ("<u4", ()),
                  "log_time": ("<u8", ())}
 
@@ -112,6 +114,8 @@ class _Reader:
             spec, dtype = _SAMPLE_FIELDS, ss.SAMPLE_RECORD
         elif schema.name == ss.TRUTH_SCHEMA and c.topic == ss.TRUTH_TOPIC:
             spec, dtype = _TRUTH_FIELDS, ss.TRUTH_RECORD
+        elif schema.name == ss.ROS_IMU_SCHEMA and c.topic == ss.ROS_IMU_TOPIC:
+            spec, dtype = _ROS_IMU_FIELDS, ss.ROS_IMU_RECORD
         else:
             return
         if schema.encoding != "ros2msg" or c.message_encoding != "cdr":
@@ -127,6 +131,8 @@ class _Reader:
         data = buf[body + 22 : body + length]
         if cid in self.fixed:
             dtype, sink = self.fixed[cid]
+            if length != dtype.itemsize - 9 and dtype == ss.ROS_IMU_RECORD:
+                return  # another writer's /imu/data (another frame_id): not ours to read
             if length != dtype.itemsize - 9:
                 raise ImucalError(
                     f"{self.path.name}: a message on {self.channels[cid].topic} has "
@@ -135,7 +141,10 @@ class _Reader:
             rec = np.frombuffer(bytes(buf[body - 9 : body + length]), dtype)
             sink.add(extract_fields(rec, sink.spec))
         elif cid in self.channels and self.channels[cid].topic == ss.POSE_TOPIC:
-            d = json.loads(bytes(data))
+            if self.channels[cid].message_encoding == "cdr":
+                d = ss.decode_pose(bytes(data))
+            else:  # sessions written before poses were CDR (docs/session-format.md)
+                d = json.loads(bytes(data))
             self.poses.append(Pose(**{k: d[k] for k in
                                       ("pose", "start_counter", "stop_counter", "label",
                                        "expected_up") if k in d}))

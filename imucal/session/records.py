@@ -88,15 +88,32 @@ def chunk(start_ns: int, end_ns: int, raw_size: int, crc: int, compression: str,
     return _REC_HEAD.pack(OP_CHUNK, body_len) + head + _U64.pack(len(data)), data
 
 
-def chunk_index(start_ns, end_ns, offset, length, compression, compressed, uncompressed) -> bytes:
+def chunk_index(start_ns, end_ns, offset, length, compression, compressed, uncompressed,
+                message_index_offsets: dict[int, int] | None = None,
+                message_index_length: int = 0) -> bytes:
     body = (
         struct.pack("<QQQQ", start_ns, end_ns, offset, length)
-        + id_map({})
-        + _U64.pack(0)
+        + id_map(message_index_offsets or {})
+        + _U64.pack(message_index_length)
         + pstr(compression)
         + struct.pack("<QQ", compressed, uncompressed)
     )
     return record(OP_CHUNK_INDEX, body)
+
+
+def message_index(channel_id: int, log_times, offsets) -> bytes:
+    """A MessageIndex record: (log_time, offset in the uncompressed chunk) of each of a
+    channel's messages in the chunk just written. Indexed readers (rosbags, ros2 bag) find a
+    chunk's channels from these records."""
+    import numpy as np
+
+    pairs = np.empty(len(offsets), dtype=[("t", "<u8"), ("o", "<u8")])
+    pairs["t"] = log_times
+    pairs["o"] = offsets
+    if pairs.size > 1 and np.any(np.diff(pairs["t"].astype(np.int64)) < 0):
+        pairs = pairs[np.argsort(pairs["t"], kind="stable")]  # the specification: by log time
+    body = _U16.pack(channel_id) + _U32.pack(pairs.nbytes) + pairs.tobytes()
+    return record(OP_MESSAGE_INDEX, body)
 
 
 def statistics(message_count, schema_count, channel_count, metadata_count, chunk_count,

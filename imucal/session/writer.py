@@ -23,6 +23,7 @@ from imucal.session.model import Pose, SensorConfig
 SAMPLE_CHANNEL = 1
 TRUTH_CHANNEL = 2
 POSE_CHANNEL = 3
+ROS_IMU_CHANNEL = 4
 DEFAULT_CHUNK_SAMPLES = 16384
 DEFAULT_COMPRESSION = "lz4"
 
@@ -31,6 +32,8 @@ class SessionWriter:
     """Writes one session file.
 
     ``compression`` is "lz4" (default: fastest to read), "zstd" (smaller) or "" (none).
+    ``ros_imu`` also writes every sample as a standard ``sensor_msgs/msg/Imu`` in SI on
+    ``/imu/data`` (nominal sensitivities, sensor frame), for ROS tools (docs/session-format.md).
     Use as a context manager, or call :meth:`close`.
     """
 
@@ -41,6 +44,7 @@ class SessionWriter:
         *,
         truth_params: dict | None = None,
         with_truth: bool = False,
+        ros_imu: bool = False,
         compression: str = DEFAULT_COMPRESSION,
         chunk_samples: int = DEFAULT_CHUNK_SAMPLES,
     ) -> None:
@@ -53,24 +57,31 @@ class SessionWriter:
         self._metadata_index: list[bytes] = []
         self._counts: dict[int, int] = {}
         self._times = [None, None]
-        self._pending: dict[int, list[np.ndarray]] = {SAMPLE_CHANNEL: [], TRUTH_CHANNEL: []}
-        self._pending_n = {SAMPLE_CHANNEL: 0, TRUTH_CHANNEL: 0}
+        self._pending: dict[int, list[np.ndarray]] = {SAMPLE_CHANNEL: [], TRUTH_CHANNEL: [],
+                                                      ROS_IMU_CHANNEL: []}
+        self._pending_n = {SAMPLE_CHANNEL: 0, TRUTH_CHANNEL: 0, ROS_IMU_CHANNEL: 0}
         self._pending_poses: list[bytes] = []
         self._pose_times: list[int] = []
         self._closed = False
 
         self._schemas = [
             mr.schema(1, ss.SAMPLE_SCHEMA, "ros2msg", ss.SAMPLE_MSGDEF.encode()),
-            mr.schema(3, ss.POSE_SCHEMA, "jsonschema", ss.POSE_JSONSCHEMA.encode()),
+            mr.schema(3, ss.POSE_SCHEMA, "ros2msg", ss.POSE_MSGDEF.encode()),
         ]
         self._channels = [
             mr.channel(SAMPLE_CHANNEL, 1, ss.SAMPLE_TOPIC, "cdr"),
-            mr.channel(POSE_CHANNEL, 3, ss.POSE_TOPIC, "json"),
+            mr.channel(POSE_CHANNEL, 3, ss.POSE_TOPIC, "cdr"),
         ]
         if with_truth:
             self._schemas.append(mr.schema(2, ss.TRUTH_SCHEMA, "ros2msg", ss.TRUTH_MSGDEF.encode()))
             self._channels.append(mr.channel(TRUTH_CHANNEL, 2, ss.TRUTH_TOPIC, "cdr"))
         self._with_truth = with_truth
+        if ros_imu:
+            self._schemas.append(mr.schema(4, ss.ROS_IMU_SCHEMA, "ros2msg",
+                                           ss.ROS_IMU_MSGDEF.encode()))
+            self._channels.append(mr.channel(ROS_IMU_CHANNEL, 4, ss.ROS_IMU_TOPIC, "cdr"))
+        self._ros_imu = ros_imu
+        self._scales = (config.accel_scale, config.gyro_scale)
 
         self._write(mr.MAGIC + mr.header(ss.PROFILE, f"imucal {__version__}"))
         for rec in self._schemas + self._channels:
@@ -102,6 +113,27 @@ class SessionWriter:
         p["counter"] = counter
         p["raw"] = raw
         self._queue(SAMPLE_CHANNEL, rec)
+        if self._ros_imu:
+            self._queue(ROS_IMU_CHANNEL, self._ros_imu_records(raw, log_time_ns))
+
+    def _ros_imu_records(self, raw: np.ndarray, log_time_ns: np.ndarray) -> np.ndarray:
+        """/imu/data: the samples in SI at the nominal sensitivities, stamped with the log time;
+        orientation unknown (covariance[0] = −1, REP 145), other covariances unknown (0)."""
+        rec = np.zeros(len(raw), ss.ROS_IMU_RECORD)
+        self._fill_header(rec, ROS_IMU_CHANNEL, log_time_ns)
+        p = rec["payload"]
+        p["encap"] = ss.CDR_LE_HEADER
+        t = np.asarray(log_time_ns, dtype=np.uint64)
+        p["sec"] = (t // 1_000_000_000).astype(np.int64)
+        p["nanosec"] = t % 1_000_000_000
+        p["frame_id_len"] = len(ss.ROS_IMU_FRAME_ID) + 1
+        p["frame_id"] = ss.ROS_IMU_FRAME_ID.encode()
+        p["orientation"][:, 3] = 1.0
+        p["orientation_covariance"][:, 0] = -1.0
+        a_scale, g_scale = self._scales
+        p["angular_velocity"] = raw[:, 4:7] * g_scale
+        p["linear_acceleration"] = raw[:, 0:3] * a_scale
+        return rec
 
     def write_truth(
         self, counter: np.ndarray, q: np.ndarray, omega: np.ndarray, log_time_ns: np.ndarray
@@ -123,7 +155,8 @@ class SessionWriter:
 
     def write_pose(self, pose: Pose, log_time_ns: int) -> None:
         """Append a pose annotation (JSON message on the pose channel)."""
-        data = pose.to_json().encode()
+        data = ss.encode_pose(pose.start_counter, pose.stop_counter, pose.pose, pose.label,
+                              pose.expected_up)
         seq = self._counts.get(POSE_CHANNEL, 0)
         head = struct.pack("<BQHIQQ", mr.OP_MESSAGE, 22 + len(data), POSE_CHANNEL, seq,
                            log_time_ns, log_time_ns)
@@ -131,13 +164,20 @@ class SessionWriter:
         self._pose_times.append(int(log_time_ns))
         self._counts[POSE_CHANNEL] = seq + 1
 
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """Write a metadata record (string → string), e.g. where imported samples came from."""
+        self._write_metadata(name, {str(k): str(v) for k, v in values.items()})
+
     def flush(self, sync: bool = False) -> None:
         """Write everything buffered as complete chunks, and hand it to the OS (``sync``: to disk)."""
-        for ch in (SAMPLE_CHANNEL, TRUTH_CHANNEL):
+        for ch in (SAMPLE_CHANNEL, TRUTH_CHANNEL, ROS_IMU_CHANNEL):
             self._emit(ch, force=True)
         if self._pending_poses:
             data = b"".join(self._pending_poses)
-            self._write_chunk(data, min(self._pose_times), max(self._pose_times))
+            sizes = np.array([len(r) for r in self._pending_poses], np.int64)
+            offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+            self._write_chunk(data, min(self._pose_times), max(self._pose_times), POSE_CHANNEL,
+                              np.array(self._pose_times, np.uint64), offsets)
             self._pending_poses.clear()
             self._pose_times.clear()
         self._f.flush()
@@ -223,21 +263,28 @@ class SessionWriter:
         for i in range(0, full, self.chunk_samples):
             part = rec[i : i + self.chunk_samples]
             lt = part["log_time"]
-            self._write_chunk(part.tobytes(), int(lt.min()), int(lt.max()))
+            self._write_chunk(part.tobytes(), int(lt.min()), int(lt.max()), channel, lt,
+                              np.arange(len(part), dtype=np.uint64) * rec.dtype.itemsize)
         rest = rec[full:]
         self._pending_n[channel] = len(rest)
         if len(rest):
             pending.append(rest)
 
-    def _write_chunk(self, data: bytes, start_ns: int, end_ns: int) -> None:
+    def _write_chunk(self, data: bytes, start_ns: int, end_ns: int, channel: int,
+                     log_times: np.ndarray, offsets: np.ndarray) -> None:
+        """One chunk of one channel's records, then its MessageIndex record (each message's
+        log time and offset in the chunk), as indexed readers such as rosbags expect."""
         comp = mr.compress(data, self.compression)
         head, _ = mr.chunk(start_ns, end_ns, len(data), zlib.crc32(data), self.compression, comp)
         offset = self._pos
         self._write(head)
         self._write(comp)
+        chunk_length = self._pos - offset
+        index_at = self._pos
+        self._write(mr.message_index(channel, log_times, offsets))
         self._chunk_indexes.append(
-            mr.chunk_index(start_ns, end_ns, offset, self._pos - offset, self.compression,
-                           len(comp), len(data))
+            mr.chunk_index(start_ns, end_ns, offset, chunk_length, self.compression,
+                           len(comp), len(data), {channel: index_at}, self._pos - index_at)
         )
         t0, t1 = self._times
         self._times = [start_ns if t0 is None else min(t0, start_ns),
@@ -252,11 +299,17 @@ class SessionWriter:
         )
 
 
-def write_session(path: str | Path, session, compression: str = DEFAULT_COMPRESSION) -> None:
-    """Write a whole :class:`~imucal.session.model.Session` (e.g. one recovered by the reader)."""
+def write_session(path: str | Path, session, compression: str = DEFAULT_COMPRESSION,
+                  ros_imu: bool = False, extra_metadata: dict[str, dict[str, str]] | None = None
+                  ) -> None:
+    """Write a whole :class:`~imucal.session.model.Session` (e.g. one recovered by the reader);
+    ``extra_metadata`` adds metadata records (name → string map), e.g. a flight log's source."""
     truth = session.truth
     with SessionWriter(path, session.config, truth_params=session.truth_params,
-                       with_truth=truth is not None, compression=compression) as w:
+                       with_truth=truth is not None, ros_imu=ros_imu,
+                       compression=compression) as w:
+        for name, values in (extra_metadata or {}).items():
+            w.add_metadata(name, values)
         t_first = int(session.log_time_ns[0]) if session.samples else 0
         for p in session.poses:
             w.write_pose(p, t_first)
