@@ -119,85 +119,204 @@ class FakeArduino(threading.Thread):
             pass
 
 
-class FakeMpuBus:
-    """An smbus2-like bus with a register-level MPU-6050: configuration registers, WHO_AM_I,
-    FIFO count and FIFO_R_W reads popping 14-byte samples, and the overflow flag when more than
-    1024 bytes pile up (the chip then keeps the newest, as the real one wraps)."""
+GYRO_TRANSIENT_LSB = 3000.0
+"""Gyro offset right after wake in the fakes' settling transient (decays with SETTLE_TAU_S)."""
+SETTLE_TAU_S = 0.01
 
-    def __init__(self, samples: np.ndarray, rate_hz: float, who_am_i: int = 0x68,
-                 address: int = 0x68, read_period_s: float | None = None):
-        """``read_period_s``: the chip's clock advances by this much at every INT_STATUS read
-        (once per FIFO read) instead of with the wall clock — deterministic on a loaded
-        machine; ``advance(s)`` adds a stall."""
-        self.read_period = read_period_s
-        self.vt = 0.0
+
+def chip_output(samples: np.ndarray, dlpf: int, div: int) -> np.ndarray:
+    """What an MPU-6050 puts in its FIFO for the true signal ``samples`` (one row per tick of a
+    sample clock started at wake with this configuration): above 1 kHz the accelerometer (1 kHz
+    output) repeats its value until the next 1 ms update."""
+    out = samples.astype(np.int16).copy()
+    period_ns = (125_000 if dlpf in (0, 7) else 1_000_000) * (1 + div)
+    if period_ns < 1_000_000:  # accel row of a tick: the first tick at or after its 1 ms update
+        k = np.arange(len(out), dtype=np.int64)
+        ms = ((k + 1) * period_ns) // 1_000_000  # tick k comes (k + 1) periods after wake
+        first = -(-(ms * 1_000_000) // period_ns) - 1
+        out[:, 0:3] = out[np.maximum(first, 0), 0:3]
+    return out
+
+
+class FakeMpuBus:
+    """An smbus2-like bus with a register-level MPU-6050 that behaves like the chip in the ways
+    a reader can get wrong (register map RM-MPU-6000A rev 4.2), on its own clock:
+
+    - the sample clock (1 or 8 kHz / (1 + SMPLRT_DIV)) runs from wake; sample k of ``samples``
+      is the true signal at tick k, ``output[k]`` what the chip made of it: above 1 kHz the
+      accelerometer repeats (its output rate is 1 kHz), and the gyro carries a settling
+      transient after wake (3000 LSB decaying with τ = 10 ms);
+    - the FIFO is a byte queue of ``fifo_bytes``: when full, each new byte overwrites the oldest
+      (so the queue loses its 14-byte alignment) and raises INT_STATUS.FIFO_OFLOW, which only a
+      read of INT_STATUS clears (FIFO_RESET does not);
+    - FIFO_COUNT is latched when its high byte is read; reading an empty FIFO repeats the last
+      byte read;
+    - time passes with the bus: every byte takes 9 clocks of ``bus_hz``, every transfer a START/
+      STOP and ``transfer_s`` of host overhead, and the chip keeps sampling during a transfer,
+      byte by byte; ``sleep(s)`` (the host's sleep) and ``advance(s)`` (a stall) add time.
+    ``clock_ns`` is the host's clock on the same time line. Deterministic on a loaded machine.
+    """
+
+    def __init__(self, samples: np.ndarray, who_am_i: int = 0x68, address: int = 0x68,
+                 bus_hz: float = 400_000.0, transfer_s: float = 20e-6, fifo_bytes: int = 1024):
         self.samples = samples
-        self.rate = rate_hz
         self.who = who_am_i
         self.address = address
+        self.bit_ns = 1e9 / bus_hz
+        self.transfer_ns = int(transfer_s * 1e9)
+        self.fifo_bytes = fifo_bytes
+        self.t_ns = 0
         self.regs = np.zeros(256, np.uint8)
         self.fifo = bytearray()
-        self.produced = 0
-        self.t0 = None
+        self.fifo_index: list[int] = []  # the tick each FIFO byte came from (for the tests)
         self.overflow = False
-        self.dropped_by_chip = 0
+        self.overflows = 0
+        self.latched_count = 0
+        self.last_byte = 0
         self.closed = False
+        self.reads_of: dict[int, int] = {}
+        self.before_fifo_block = None
+        self.output = np.zeros_like(samples, dtype=np.int16)  # what the chip produced per tick
+        self._device_reset()
 
-    def _now(self) -> float:
-        return self.vt if self.read_period is not None else time.monotonic()
+    # time -----------------------------------------------------------------------------------
+    def clock_ns(self) -> int:
+        return self.t_ns
 
-    def advance(self, seconds: float) -> None:
-        self.vt += seconds
+    def sleep(self, seconds: float) -> None:
+        self._pass(int(seconds * 1e9))
 
-    def _tick(self) -> None:
-        if self.t0 is None or not (self.regs[0x6A] & 0x40) or self.regs[0x23] != 0xF8:
+    advance = sleep
+
+    @property
+    def vt(self) -> float:
+        return self.t_ns * 1e-9
+
+    @property
+    def produced(self) -> int:
+        return self.tick
+
+    def _period_ns(self) -> int:
+        dlpf = int(self.regs[0x1A]) & 7
+        return (125_000 if dlpf in (0, 7) else 1_000_000) * (1 + int(self.regs[0x19]))
+
+    def _pass(self, ns: float) -> None:
+        self.t_ns += int(round(ns))
+        while self.awake and self.next_tick_ns <= self.t_ns and self.tick < len(self.samples):
+            self._sample(self.next_tick_ns)
+            self.next_tick_ns += self._period_ns()
+
+    def _sample(self, t_ns: int) -> None:
+        k = self.tick
+        self.tick += 1
+        row = self.samples[k].astype(np.int16).copy()
+        if (t_ns - self.accel_at_ns) >= 1_000_000 or self.accel_row is None:
+            self.accel_at_ns = t_ns - (t_ns - self.wake_ns) % 1_000_000
+            self.accel_row = row[0:3].copy()
+        row[0:3] = self.accel_row
+        bump = GYRO_TRANSIENT_LSB * np.exp(-(t_ns - self.wake_ns) * 1e-9 / SETTLE_TAU_S)
+        row[4:7] = np.clip(row[4:7].astype(np.int64) + int(round(bump)), -32768, 32767)
+        self.output[k] = row
+        self.regs[0x3B:0x49] = np.frombuffer(row.astype(">i2").tobytes(), np.uint8)
+        if not (self.regs[0x6A] & 0x40) or self.regs[0x23] != 0xF8:
             return
-        due = min(len(self.samples), int((self._now() - self.t0) * self.rate + 1e-9))
-        while self.produced < due:
-            s = self.samples[self.produced].astype(">i2").tobytes()
-            self.produced += 1
-            if len(self.fifo) + 14 > 1024:
-                self.overflow = True
-                self.dropped_by_chip += 1
-                del self.fifo[:14]
-            self.fifo += s
+        b = row.astype(">i2").tobytes()
+        spill = len(self.fifo) + len(b) - self.fifo_bytes
+        if spill > 0:  # the oldest bytes are overwritten
+            del self.fifo[:spill]
+            del self.fifo_index[:spill]
+            if not self.overflow:
+                self.overflows += 1
+            self.overflow = True
+        self.fifo += b
+        self.fifo_index += [k] * len(b)
 
-    def write_byte_data(self, addr, reg, value):
-        self._check(addr)
-        self.regs[reg] = value
-        if reg == 0x6A and value & 0x04:
+    def _bytes(self, n: int, transfer: bool = True) -> None:
+        """n bytes (9 clocks each) and, for a new transfer, START/STOP and the host overhead."""
+        self._pass(n * 9 * self.bit_ns + ((3 * self.bit_ns + self.transfer_ns) if transfer else 0))
+
+    # registers -------------------------------------------------------------------------------
+    def _device_reset(self) -> None:
+        self.regs[:] = 0
+        self.regs[0x6B] = 0x40  # SLEEP
+        self.fifo.clear()
+        self.fifo_index.clear()
+        self.overflow = False
+        self.awake = False
+        self.tick = 0
+        self.wake_ns = 0
+        self.next_tick_ns = 0
+        self.accel_at_ns = 0
+        self.accel_row = None
+
+    def _write(self, reg: int, value: int) -> None:
+        if reg == 0x6B:
+            if value & 0x80:
+                self._device_reset()
+                return
+            was = self.awake
+            self.awake = not (value & 0x40)
+            if self.awake and not was:  # the sample clock starts at wake
+                self.wake_ns = self.t_ns
+                self.tick = 0
+                self.accel_row = None
+                self.next_tick_ns = self.t_ns + self._period_ns()
+        if reg == 0x6A and value & 0x04:  # FIFO_RESET: the queue, not the overflow flag
             self.fifo.clear()
-            self.overflow = False
-        if reg == 0x23 and value == 0xF8:  # sampling into the FIFO (re)starts now
-            self.t0 = self._now() - self.produced / self.rate
+            self.fifo_index.clear()
+            value &= ~0x04
+        if reg == 0x75:
+            return
+        self.regs[reg] = value
 
-    def read_byte_data(self, addr, reg):
-        self._check(addr)
-        self._tick()
+    def _read(self, reg: int) -> int:
+        self.reads_of[reg] = self.reads_of.get(reg, 0) + 1
         if reg == 0x75:
             return self.who
         if reg == 0x3A:
-            if self.read_period is not None:
-                self.vt += self.read_period
-                self._tick()
             v = 0x10 if self.overflow else 0
             self.overflow = False
             return v
         if reg == 0x72:
-            return (len(self.fifo) >> 8) & 0xFF
+            self.latched_count = len(self.fifo)
+            return (self.latched_count >> 8) & 0xFF
         if reg == 0x73:
-            return len(self.fifo) & 0xFF
+            return self.latched_count & 0xFF
+        if reg == 0x74:
+            if self.fifo:
+                self.last_byte = self.fifo.pop(0)
+                self.fifo_index.pop(0)
+            return self.last_byte
         return int(self.regs[reg])
+
+    # smbus2 ----------------------------------------------------------------------------------
+    def write_byte_data(self, addr, reg, value):
+        self._check(addr)
+        self._bytes(3)
+        self._write(reg, int(value))
+
+    def read_byte_data(self, addr, reg):
+        self._check(addr)
+        self._bytes(4)
+        return self._read(reg)
 
     def read_i2c_block_data(self, addr, reg, length):
         self._check(addr)
-        assert reg == 0x74 and length <= 32
-        out = list(self.fifo[:length])
-        del self.fifo[:length]
+        assert length <= 32
+        if reg == 0x74 and self.before_fifo_block is not None:
+            self.before_fifo_block(self)  # a test's hook: e.g. the host stalls mid-burst
+        self._bytes(3)
+        out = []
+        for _ in range(length):
+            self._bytes(1, transfer=False)  # the chip keeps sampling during the transfer
+            out.append(self._read(reg))
+            if reg != 0x74:
+                reg += 1
         return out
 
     def _check(self, addr):
         if addr != self.address:
+            self._bytes(1)
             raise OSError(121, "Remote I/O error")
 
     def close(self):

@@ -99,11 +99,19 @@ def test_no_answer_is_a_clear_error(tmp_path):
 
 
 def test_not_an_mpu6050_is_refused(tmp_path):
-    fake = FakeArduino(samples(10), who_am_i=0x71)
+    fake = FakeArduino(samples(10), who_am_i=0xFF)
     fake.start()
-    with pytest.raises(ImucalError, match="not an MPU-6050"):
+    with pytest.raises(ImucalError, match=r"WHO_AM_I = 0xff \(nothing.*accepted: 0x68 MPU-6050"):
         SerialBinarySource(fake.port, 1_000_000, 2, 250, 3, 100.0)
     fake.close()
+
+
+def test_clone_chip_is_accepted_and_named_in_the_session(tmp_path):
+    raw = samples(500, 12)
+    s, stats, src = run_binary(tmp_path, FakeArduino(raw, 1000.0, who_am_i=0x98), 500)
+    assert np.array_equal(s.raw, raw) and s.config.device.startswith("ICM-20689")
+    assert "512 bytes" in s.config.note and any("ICM-20689" in e for e in stats.events)
+    assert stats.overflows == 0
 
 
 def test_frame_encoders_agree():
@@ -131,49 +139,187 @@ def test_text_format_capture(tmp_path):
         assert sp.parse_text_line(line) == expect
 
 
-def test_i2c_driver_reads_every_sample(tmp_path):
-    raw = samples(600, 5)
-    bus = FakeMpuBus(raw, 1000.0, read_period_s=0.02)  # 20 samples per read: never overflows
-    src = I2CSource(bus, 0x68, 8, 1000, 1, 1000.0, clock=lambda: int(bus.vt * 1e9))
-    assert bus.regs[0x1C] == 2 << 3 and bus.regs[0x1B] == 2 << 3 and bus.regs[0x1A] == 1
-    assert bus.regs[0x19] == 0 and bus.regs[0x23] == 0xF8
-    path = tmp_path / "i2c.mcap"
-    cap.record(src, path, stop=lambda: bus.produced >= len(raw) and len(bus.fifo) == 0)
-    s = read_session(path)
-    assert np.array_equal(s.raw, raw) and s.dropped == 0 and s.config.source == "i2c"
-    assert bus.closed
+def i2c_source(bus, rate=1000.0, dlpf=1, accel=8, gyro=1000):
+    return I2CSource(bus, 0x68, accel, gyro, dlpf, rate, clock=bus.clock_ns, sleep=bus.sleep)
 
 
-def test_i2c_overflow_recovery_counts_the_loss(tmp_path):
-    """A reader that stalls for 150 ms at 1 kHz: the 1024-byte FIFO (73 samples) overflows,
-    the driver resets it and the counter jumps by the samples produced meanwhile."""
-    raw = samples(3000, 6)
-    bus = FakeMpuBus(raw, 1000.0, read_period_s=0.01)
-    src = I2CSource(bus, 0x68, 2, 250, 3, 1000.0, clock=lambda: int(bus.vt * 1e9))
-    rec = cap.Recorder(tmp_path / "ovf.mcap", src.config)
-    for k in range(40):
-        ch = src.read(0.001)
+def identify(bus, raw):
+    """The chip's sample number of each recorded row (-1 if the chip never produced it)."""
+    index = {row.tobytes(): i for i, row in enumerate(bus.output[:bus.produced])}
+    return np.array([index.get(row.tobytes(), -1) for row in raw])
+
+
+def record_i2c(tmp_path, bus, src, until=None, stall=None):
+    """Reads until the fake has produced all its samples and the FIFO is empty; ``stall(k)`` may
+    stall the host before read k."""
+    rec = cap.Recorder(tmp_path / "i2c.mcap", src.config)
+    k = 0
+    while (bus.produced < len(bus.samples) or len(bus.fifo)) and (until is None or k < until):
+        if stall is not None:
+            stall(k)
+        ch = src.read(0.02)
         if ch is not None:
             rec.add(ch)
-        if k == 10:
-            bus.advance(0.15)  # the reader stalls for 150 ms
+        k += 1
     rec.close()
-    s = read_session(tmp_path / "ovf.mcap")
-    # the stall overflows the FIFO (a loaded machine may add another one by its own delays)
-    assert rec.stats.overflows >= 1 and s.dropped > 73
+    src.close()
+    return read_session(tmp_path / "i2c.mcap"), rec.stats
+
+
+def test_fake_chip_behaves_like_the_register_map():
+    """The emulator's own behaviour, as the register map states it: FIFO_COUNT latched by its
+    high byte, an empty FIFO repeating its last byte, byte-level overwrite at overflow with the
+    flag left standing by FIFO_RESET, and the sample clock running during transfers."""
+    raw = samples(400, 11)
+    bus = FakeMpuBus(raw)
+    bus.write_byte_data(0x68, 0x6B, 0x01)  # wake
+    bus.write_byte_data(0x68, 0x1A, 1)  # 1 kHz
+    bus.write_byte_data(0x68, 0x6A, 0x40)
+    bus.write_byte_data(0x68, 0x23, 0xF8)
+    bus.advance(0.0101)
+    n = len(bus.fifo)
+    hi = bus.read_byte_data(0x68, 0x72)
+    bus.advance(0.005)  # five more samples arrive: the low byte still reads the latched count
+    assert (hi << 8 | bus.read_byte_data(0x68, 0x73)) == n != len(bus.fifo)
+    k = bus.fifo_index[0]
+    got = bus.read_i2c_block_data(0x68, 0x74, 28)
+    assert got[:14] == list(bus.output[k].astype(">i2").tobytes())
+    bus.write_byte_data(0x68, 0x6A, 0x44)  # FIFO_RESET
+    assert len(bus.fifo) == 0 and bus.read_i2c_block_data(0x68, 0x74, 3) == [got[-1]] * 3
+    bus.advance(0.2)  # 200 samples into 1024 bytes: overwritten byte by byte
+    assert bus.overflow and len(bus.fifo) == 1024
+    first = bus.fifo_index[0]
+    assert bus.fifo_index.count(first) < 14  # the oldest sample is cut: the alignment is gone
+    bus.write_byte_data(0x68, 0x6A, 0x44)
+    assert bus.read_byte_data(0x68, 0x3A) & 0x10  # FIFO_RESET left the flag; reading clears it
+    assert not bus.read_byte_data(0x68, 0x3A) & 0x10
+    t = bus.produced
+    bus.read_i2c_block_data(0x68, 0x74, 28)  # 31 bytes at 400 kHz ≈ 0.7 ms
+    assert bus.produced in (t, t + 1) and bus.vt > 0.2
+
+
+def test_i2c_driver_reads_every_sample_settled(tmp_path):
+    raw = samples(1500, 5)
+    bus = FakeMpuBus(raw)
+    src = i2c_source(bus)
+    assert bus.regs[0x1C] == 2 << 3 and bus.regs[0x1B] == 2 << 3 and bus.regs[0x1A] == 1
+    assert bus.regs[0x19] == 0 and bus.regs[0x23] == 0xF8
+    s, stats = record_i2c(tmp_path, bus, src)
+    where = identify(bus, s.raw)
+    # a contiguous run of what the chip produced, bit for bit, numbered without gaps
+    assert s.samples > 1300 and s.dropped == 0 and stats.overflows == 0
+    assert np.array_equal(where, where[0] + np.arange(s.samples))
+    assert np.array_equal(s.unwrapped_counter(), np.arange(s.samples))
+    # settled: no sample from the first 100 ms after wake (the gyro transient), and the gyro
+    # equals the true signal
+    assert where[0] >= 100 and np.array_equal(s.raw, raw[where])
+    assert s.config.source == "i2c" and s.config.device == "MPU-6050" and bus.closed
+
+
+def test_i2c_overflow_never_returns_shifted_samples_and_counts_the_loss(tmp_path):
+    """The host stalls at random (a loaded Linux machine), and sometimes inside a burst: the
+    FIFO overflows, byte by byte, also while it is being read. Every stored sample is one the
+    chip produced, in order, and each counter gap is the number of samples really lost (to
+    within one per overflow)."""
+    raw = samples(6000, 6)
+    bus = FakeMpuBus(raw)
+    src = i2c_source(bus)
+    rng = np.random.default_rng(3)
+    state = {"blocks": 0}
+
+    def stall_mid_burst(b):
+        state["blocks"] += 1
+        if state["blocks"] % 37 == 0:
+            b.advance(float(rng.uniform(0.02, 0.09)))
+
+    bus.before_fifo_block = stall_mid_burst
+
+    def stall(k):
+        if rng.random() < 0.08:
+            bus.advance(float(rng.uniform(0.03, 0.12)))
+
+    s, stats = record_i2c(tmp_path, bus, src, stall=stall)
+    where = identify(bus, s.raw)
+    assert (where >= 0).all() and np.all(np.diff(where) > 0)  # never a shifted sample
     c = s.unwrapped_counter()
-    first_gap = int(np.flatnonzero(np.diff(c) > 1)[0]) + 1
-    assert np.array_equal(s.raw[:first_gap], raw[:first_gap])  # before the loss: intact
-    # the driver's estimate of each loss is within a few samples of what the chip overwrote
-    produced_before_last = bus.produced - len(bus.fifo) // 14
-    assert abs((s.samples + s.dropped) - produced_before_last) <= 25 * rec.stats.overflows
+    jumps = np.flatnonzero(np.diff(c) > 1)
+    assert stats.overflows >= 5 and len(jumps) >= 5
+    assert np.array_equal(np.diff(where) > 1, np.diff(c) > 1)  # gaps where samples are missing
+    error = np.diff(c)[jumps] - np.diff(where)[jumps]
+    assert np.abs(error).max() <= 1, error
+    assert s.dropped == (c[-1] - c[0] + 1) - s.samples
 
 
-def test_i2c_refuses_other_chips():
-    with pytest.raises(ImucalError, match="not an MPU-6050"):
-        I2CSource(FakeMpuBus(samples(10), 100.0, who_am_i=0x70), 0x68, 2, 250, 3, 100.0)
+def test_i2c_stale_overflow_flag_does_not_discard_the_next_burst():
+    """FIFO_RESET leaves INT_STATUS.FIFO_OFLOW standing: after a reset the driver must clear it,
+    or the next good burst is thrown away as if it had overflowed."""
+    from imucal.device.i2c import Mpu6050
+
+    bus = FakeMpuBus(samples(2000, 8))
+    dev = Mpu6050(bus, clock=bus.clock_ns, sleep=bus.sleep)
+    dev.check()
+    dev.configure(2, 250, 1, 0)
+    dev.start(discard=0)
+    at_start = bus.produced
+    bus.advance(0.09)  # 90 samples into a 73-sample FIFO
+    first = dev.read_fifo()
+    assert first.lost >= 73 and len(first.raw) == 0 and "overflow" in first.reason
+    bus.advance(0.02)
+    good = dev.read_fifo()
+    assert good.lost == 0 and 19 <= len(good.raw) <= 21
+    where = identify(bus, good.raw)
+    assert np.array_equal(where, where[0] + np.arange(len(where)))
+    assert abs(good.first_index - (where[0] - at_start)) <= 1  # numbered from the start
+
+
+@pytest.mark.parametrize("bus_hz,rate,keeps_up", [(100e3, 1000.0, False), (62.5e3, 500.0, False),
+                                                  (62.5e3, 333.3, True), (400e3, 1000.0, True)])
+def test_i2c_rate_either_keeps_up_or_is_refused(tmp_path, bus_hz, rate, keeps_up):
+    """1 kHz needs 14 kB/s of FIFO reads: a 100 kHz bus (the Raspberry Pi default) carries about
+    700 samples/s, a Pi 3's 62.5 kHz about 440. The driver measures what the bus carries and
+    refuses a rate it cannot sustain, naming the fix; a rate it accepts loses nothing."""
+    raw = samples(2000, 9)
+    bus = FakeMpuBus(raw, bus_hz=bus_hz)
+    if not keeps_up:
+        with pytest.raises(ImucalError, match="dtparam=i2c_arm_baudrate=400000"):
+            i2c_source(bus, rate=rate)
+        return
+    s, stats = record_i2c(tmp_path, bus, i2c_source(bus, rate=rate))
+    where = identify(bus, s.raw)
+    assert s.dropped == 0 and stats.overflows == 0 and s.samples > 1500
+    assert np.array_equal(where, where[0] + np.arange(s.samples))
+
+
+def test_i2c_accelerometer_repeats_above_1khz(tmp_path):
+    """At 2 kHz (DLPF 0, SMPLRT_DIV 3) the chip repeats each accelerometer value once: the
+    recording keeps what the chip produced and says so."""
+    raw = samples(3000, 10)
+    bus = FakeMpuBus(raw)
+    s, stats = record_i2c(tmp_path, bus, i2c_source(bus, rate=2000.0, dlpf=0))
+    assert s.config.rate_hz == 2000.0 and s.dropped == 0
+    where = identify(bus, s.raw)
+    assert (where >= 0).all() and np.array_equal(s.raw[:, 4:7], raw[where, 4:7])
+    pairs = s.raw[(where % 2 == 0)[:-1].nonzero()[0]]
+    nxt = s.raw[(where % 2 == 0)[:-1].nonzero()[0] + 1]
+    assert np.array_equal(pairs[:, 0:3], nxt[:, 0:3]) or \
+        np.array_equal(s.raw[1::2][:len(s.raw[2::2]), 0:3], s.raw[2::2, 0:3])
+    assert "accelerometer repeats" in s.config.note and any("repeats" in e for e in stats.events)
+
+
+@pytest.mark.parametrize("who,name,warns", [(0x68, "MPU-6050", False), (0x72, "clone", True),
+                                            (0x98, "ICM-20689", True), (0x70, "MPU-6500", True)])
+def test_i2c_accepts_compatible_chips_and_names_them(who, name, warns):
+    src = i2c_source(FakeMpuBus(samples(100), who_am_i=who))
+    assert name in src.config.device and src.config.firmware_version == f"WHO_AM_I {hex(who)}"
+    assert bool(src.events) == warns and (not warns or "FIFO" in src.events[0] or
+                                          "register map" in src.events[0])
+
+
+def test_i2c_refuses_other_chips_saying_what_was_read():
+    with pytest.raises(ImucalError, match=r"0x12 \(ICM-20602\): not an MPU-6050.*accepted: 0x68"):
+        i2c_source(FakeMpuBus(samples(10), who_am_i=0x12))
     with pytest.raises(ImucalError, match="no device answers"):
-        I2CSource(FakeMpuBus(samples(10), 100.0), 0x69, 2, 250, 3, 100.0)
+        I2CSource(FakeMpuBus(samples(10), address=0x69), 0x68, 2, 250, 3, 100.0)
 
 
 class PoseSource:

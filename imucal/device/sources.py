@@ -94,17 +94,21 @@ class SerialBinarySource:
                               "baud within 3 s; is it flashed (docs/serial-protocol.md), is the "
                               "baud rate right? For another sketch's text output use "
                               "--format text")
-        if reply.who_am_i not in (0x68, 0x69, 0x72):
-            raise ImucalError(f"the firmware reports WHO_AM_I = {hex(reply.who_am_i)}: not an "
-                              "MPU-6050, or not wired (check SDA/SCL and --address)")
+        chip = mpu6050.identify_chip(reply.who_am_i, "the sensor behind the firmware")
         self.config = SensorConfig(
             accel_range_g=reply.accel_range_g, gyro_range_dps=reply.gyro_range_dps,
             dlpf_cfg=reply.dlpf, smplrt_div=reply.smplrt_div,
             rate_hz=mpu6050.sample_rate_hz(reply.dlpf, reply.smplrt_div),
             i2c_address=reply.address, source="serial",
             firmware_version=reply.version, host=_hostname(),
-            start_time=_iso_now())
+            start_time=_iso_now(), device=chip.name)
         self.reply = reply
+        notes = [n for n in (chip.differs and f"the chip is an {chip.name}: {chip.differs}",
+                             mpu6050.accel_repeat_note(reply.dlpf, reply.smplrt_div)) if n]
+        self.config.note = "; ".join(notes)
+        if notes:
+            self._pending.insert(0, Chunk(np.zeros((0, 7), np.int16), np.zeros(0, np.uint32),
+                                          np.zeros(0, np.uint64), np.zeros(0, np.uint64), notes))
 
     def _chunk(self, dec: sp.Decoded) -> Chunk:
         events = []
@@ -195,11 +199,12 @@ class I2CSource:
     """An MPU-6050 on a Linux I2C bus (smbus2), FIFO read in bursts."""
 
     def __init__(self, bus, address: int, accel_range_g: int, gyro_range_dps: int, dlpf: int,
-                 rate_hz: float, clock=time.monotonic_ns) -> None:
-        """``clock`` (ns) times the reads: it estimates the samples an overflow lost."""
-        from imucal.device.i2c import Mpu6050
+                 rate_hz: float, clock=time.monotonic_ns, sleep=time.sleep) -> None:
+        """``clock`` (ns) and ``sleep`` (s) time the reads (tests pass an emulator's)."""
+        from imucal.device.i2c import USABLE_FRACTION, Mpu6050
 
         self.clock = clock
+        self.sleep = sleep
         if isinstance(bus, int):
             try:
                 from smbus2 import SMBus
@@ -208,55 +213,68 @@ class I2CSource:
             except (OSError, FileNotFoundError) as exc:
                 raise ImucalError(f"cannot open /dev/i2c-{bus} ({exc}); enable I2C "
                                   "(raspi-config) and check --bus") from None
-        self.dev = Mpu6050(bus, address)
-        who = self.dev.check()
+        self.dev = Mpu6050(bus, address, clock=clock, sleep=sleep)
+        chip = self.dev.check()
         div = mpu6050.divider_for_rate(rate_hz, dlpf)
         self.dev.configure(accel_range_g, gyro_range_dps, dlpf, div)
         self.rate = mpu6050.sample_rate_hz(dlpf, div)
+        self.capacity_hz = self.dev.capacity_hz()
+        if self.rate > USABLE_FRACTION * self.capacity_hz:
+            raise ImucalError(_bus_too_slow(self.rate, self.capacity_hz, dlpf))
+        notes = [n for n in (chip.differs and f"the chip is an {chip.name}: {chip.differs}",
+                             mpu6050.accel_repeat_note(dlpf, div)) if n]
+        self.events = list(notes)
         self.config = SensorConfig(accel_range_g=accel_range_g, gyro_range_dps=gyro_range_dps,
                                    dlpf_cfg=dlpf, smplrt_div=div, rate_hz=self.rate,
                                    i2c_address=address, source="i2c", host=_hostname(),
-                                   start_time=_iso_now(), firmware_version=f"WHO_AM_I {hex(who)}")
-        self.count = 0
+                                   start_time=_iso_now(), firmware_version=f"WHO_AM_I {hex(chip.who_am_i)}",
+                                   device=chip.name, note="; ".join(notes))
         self.started = False
-        self.t0 = self.clock()
-        self.last_ns = self.t0
 
     def read(self, timeout: float = 0.1) -> Chunk | None:
         if not self.started:  # start with an empty FIFO: set-up time is not a loss
-            self.dev.reset_fifo()
+            self.dev.start()
             self.started = True
-            self.t0 = self.last_ns = self.clock()
-        time.sleep(min(timeout, 0.02))
+            self.t0 = self.clock()
+        self.sleep(min(timeout, 0.02))
         try:
-            raw, overflow = self.dev.read_fifo()
+            burst = self.dev.read_fifo()
         except OSError as exc:
             raise DeviceGone(str(exc)) from None
         now = self.clock()
-        events = []
-        if overflow:  # everything since the last read is lost: count it from elapsed time
-            lost = max(1, int(round((now - self.last_ns) * 1e-9 * self.rate)))
-            self.count += lost
-            events.append(f"FIFO overflow: about {lost} samples lost")
-            self.last_ns = now
+        events, self.events = self.events, []
+        if burst.lost:
+            events.append(f"{burst.reason}: {burst.lost} samples lost")
+        n = len(burst.raw)
+        if n == 0:
+            if not events:
+                return None
             return Chunk(np.zeros((0, 7), np.int16), np.zeros(0, np.uint32),
                          np.zeros(0, np.uint64), np.zeros(0, np.uint64), events)
-        n = len(raw)
-        if n == 0:
-            return None
-        counter = (self.count + np.arange(n)).astype(np.uint64).astype(np.uint32)
-        self.count += n
+        index = burst.first_index - mpu6050.SETTLE_DISCARD + np.arange(n)
+        counter = index.astype(np.uint64).astype(np.uint32)
         period_us = 1e6 / self.rate
         dev = np.maximum((now - self.t0) / 1000.0 - period_us * (n - 1 - np.arange(n)), 0.0)
-        dev = dev.astype(np.uint64)
-        self.last_ns = now
-        return Chunk(raw, counter, dev, np.full(n, _now_ns(), np.uint64), events)
+        return Chunk(burst.raw, counter, dev.astype(np.uint64), np.full(n, _now_ns(), np.uint64),
+                     events)
 
     def close(self) -> None:
         try:
             self.dev.bus.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+def _bus_too_slow(rate_hz: float, capacity_hz: float, dlpf: int) -> str:
+    from imucal.device.i2c import USABLE_FRACTION
+
+    fits = [r for r in (mpu6050.sample_rate_hz(dlpf, d) for d in range(256))
+            if r <= USABLE_FRACTION * capacity_hz]
+    lower = f"--rate {fits[0]:g} or lower" if fits else "a lower --rate"
+    return (f"the I2C bus carries about {capacity_hz:.0f} samples/s in FIFO bursts, too few for "
+            f"{rate_hz:g} Hz (the FIFO would overflow all the time); raise the bus clock "
+            "(on a Raspberry Pi: dtparam=i2c_arm_baudrate=400000 in /boot/firmware/config.txt, "
+            f"then reboot) or use {lower} (docs/serial-protocol.md, rate ceilings)")
 
 
 class SimSource:
