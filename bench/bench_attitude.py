@@ -20,20 +20,21 @@ from pathlib import Path
 import numpy as np
 import scipy.io as sio
 
-from imucal.analysis.fuse import FuseSettings, fuse, inclination_rmse_deg
+from imucal.analysis.fuse import fuse, inclination_rmse_deg
+from imucal.analysis.fuse_settings import fuse_settings
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad"
 IMUCAL = {
-    "accel": FuseSettings(method="accel"),
-    "complementary K=0.98": FuseSettings(method="complementary", gain=0.98),
-    "compensation 1st": FuseSettings(method="compensation", order=1),
-    "compensation 3rd": FuseSettings(method="compensation", order=3),
-    "quaternion": FuseSettings(method="quaternion"),
-    "smoother": FuseSettings(method="smoother"),
-    "vqf (online)": FuseSettings(method="vqf"),
-    "vqf (offline)": FuseSettings(method="vqf-offline"),
+    "accel": fuse_settings("accel"),
+    "complementary K=0.98": fuse_settings("complementary", gain=0.98),
+    "compensation 1st": fuse_settings("compensation", order=1),
+    "compensation 3rd": fuse_settings("compensation", order=3),
+    "quaternion": fuse_settings("quaternion"),
+    "smoother": fuse_settings("smoother"),
+    "vqf (online)": fuse_settings("vqf"),
+    "vqf (offline)": fuse_settings("vqf-offline"),
 }
 
 
@@ -57,7 +58,7 @@ def broad(use_ahrs: bool) -> None:
         for name, s in IMUCAL.items():
             row[name] = inclination_rmse_deg(fuse(d, s).q, q_true, mask)
         best_compl.append([inclination_rmse_deg(
-            fuse(d, FuseSettings(method="complementary", gain=k)).q, q_true, mask)
+            fuse(d, fuse_settings("complementary", gain=k)).q, q_true, mask)
             for k in (0.9, 0.95, 0.98, 0.99, 0.995, 0.998)])
         if use_ahrs:
             from ahrs.filters import Madgwick, Mahony

@@ -177,11 +177,11 @@ def speed() -> None:
         d = load_imu(p)
         calibrate(d)  # warm up (numba cache)
         t0 = time.perf_counter()
-        r = calibrate(d, CalibrationSettings(latitude=50.45))
+        r = calibrate(d, CalibrationSettings(latitude_deg=50.45))
         t_ann = time.perf_counter() - t0
         d.poses = []
         t0 = time.perf_counter()
-        r2 = calibrate(d, CalibrationSettings(latitude=50.45))
+        r2 = calibrate(d, CalibrationSettings(latitude_deg=50.45))
         t_det = time.perf_counter() - t0
     print(f"\nspeed: 26 poses × 4000 samples ({d.n:,} samples in the session): calibrate with "
           f"annotations {t_ann:.2f} s, with detection over 9 multipliers {t_det:.2f} s "

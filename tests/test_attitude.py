@@ -12,7 +12,8 @@ from imucal.algo import quaternion as quat
 from imucal.algo.attitude.compensation import compensate
 from imucal.algo.attitude.complementary import complementary_angles, complementary_masked
 from imucal.algo.attitude.gyro_integration import strapdown, strapdown_reference
-from imucal.analysis.fuse import FuseSettings, fuse, inclination_rmse_deg
+from imucal.analysis.fuse import fuse, inclination_rmse_deg
+from imucal.analysis.fuse_settings import fuse_settings
 from imucal.io.load import load_imu
 from imucal.sim.simulator import SimSettings, simulate
 
@@ -72,14 +73,14 @@ def flight(tmp_path_factory):
 def test_every_method_within_its_bound(flight):
     rmse = {}
     for m, bound in BOUNDS_DEG.items():
-        rmse[m] = inclination_rmse_deg(fuse(flight, FuseSettings(method=m)).q, flight.truth_q)
+        rmse[m] = inclination_rmse_deg(fuse(flight, fuse_settings(m)).q, flight.truth_q)
         assert rmse[m] < bound, (m, rmse[m])
     # the offline smoother beats every causal accelerometer-aided method on the same data (over
     # 40 s the gyro alone, with its pre-flight bias removed, has not drifted much yet)
     aided = ("accel", "complementary", "compensation", "quaternion")
     assert rmse["smoother"] < min(rmse[k] for k in aided)
     # without the pre-flight bias the gyro alone is lost within seconds (±20 deg/s offsets)
-    raw = inclination_rmse_deg(fuse(flight, FuseSettings(method="gyro", initial_bias=False)).q,
+    raw = inclination_rmse_deg(fuse(flight, fuse_settings("gyro", initial_bias=False)).q,
                                flight.truth_q)
     assert raw > 20
 
@@ -89,7 +90,7 @@ def test_vqf_on_a_calibrated_sensor(tmp_path):
     simulate(SimSettings(scenario="flight", seed=12, duration_s=30.0, errors=False)).write(p)
     d = load_imu(p)
     for m in ("vqf", "vqf-offline"):
-        assert inclination_rmse_deg(fuse(d, FuseSettings(method=m)).q, d.truth_q) < 3.0
+        assert inclination_rmse_deg(fuse(d, fuse_settings(m)).q, d.truth_q) < 3.0
 
 
 def test_quaternion_filter_any_attitude(multi_session):
@@ -106,7 +107,7 @@ def test_quaternion_filter_any_attitude(multi_session):
     for p in d.poses:
         pose[p.start:p.stop] = True
     for m in ("quaternion", "smoother"):
-        r = inclination_rmse_deg(fuse(d, FuseSettings(method=m)).q, d.truth_q, pose)
+        r = inclination_rmse_deg(fuse(d, fuse_settings(m)).q, d.truth_q, pose)
         assert r < 1.5, (m, r)
 
 
@@ -159,10 +160,10 @@ def test_broad_benchmark_targets():
         q_true = m["opt_quat"]
         mask = m["movement"].ravel().astype(bool)
         for k in res:
-            res[k].append(inclination_rmse_deg(fuse(d, FuseSettings(method=k)).q, q_true, mask))
+            res[k].append(inclination_rmse_deg(fuse(d, fuse_settings(k)).q, q_true, mask))
         for k in compl:
             compl[k].append(inclination_rmse_deg(
-                fuse(d, FuseSettings(method="complementary", gain=k)).q, q_true, mask))
+                fuse(d, fuse_settings("complementary", gain=k)).q, q_true, mask))
     mean = {k: float(np.mean(v)) for k, v in res.items()}
     assert mean["quaternion"] <= 1.10 * mean["vqf"], mean
     assert mean["smoother"] < mean["vqf-offline"], mean
@@ -212,3 +213,24 @@ def test_reference_free_sweep_without_truth(tmp_path, sim_dir):
     truth = sweep(d, "complementary", parse_range("0.8:0.995:0.015"), d.truth_q)
     i = obj["gains"].index(obj["best_gain"])
     assert truth.scores[i] < np.nanmin(truth.scores) + 0.5  # within 0.5° of the best possible
+
+
+def test_fuse_settings_are_validated_by_the_library():
+    from dataclasses import FrozenInstanceError
+
+    from imucal.analysis.fuse_settings import DEFAULT_FUSE, CompensationFuse, ComplementaryFuse
+    from imucal.errors import ImucalError
+
+    with pytest.raises(ImucalError, match="--form must be vector or euler"):
+        CompensationFuse(form="eular")  # a typo no longer selects euler silently
+    with pytest.raises(ImucalError, match="--form"):
+        fuse_settings("compensation", form="Vector")
+    with pytest.raises(ImucalError, match="--gain"):
+        ComplementaryFuse(gain=1.5)
+    with pytest.raises(ImucalError, match="--method must be one of"):
+        fuse_settings("kalman")
+    with pytest.raises(FrozenInstanceError):
+        DEFAULT_FUSE.gain = 0.5  # type: ignore[misc]
+    # options of other methods are ignored, those of the method taken
+    s = fuse_settings("compensation", gain=0.2, order=1, time_constant_s=2.0)
+    assert s == CompensationFuse(order=1, time_constant_s=2.0)

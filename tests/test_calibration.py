@@ -42,7 +42,7 @@ def true_triangular(tp):
 
 def test_multi_position_recovers_truth_within_3_sigma(tmp_path):
     d = quiet_multi(tmp_path)
-    r = calibrate(d, CalibrationSettings(latitude=50.45, height=180.0))
+    r = calibrate(d, CalibrationSettings(latitude_deg=50.45, height_m=180.0))
     assert math.isclose(r.gravity, d.truth_params["gravity"], rel_tol=1e-9)
     tp = d.truth_params
     s_true, a_true = true_triangular(tp)
@@ -330,7 +330,7 @@ def test_simulated_defaults_are_accurate(tmp_path):
     simulate(replace(SimSettings(scenario="multi-position", seed=9, poses=26,
                                  samples_per_pose=1000))).write(path)
     d = load_imu(path)
-    r = calibrate(d, CalibrationSettings(latitude=50.45))
+    r = calibrate(d, CalibrationSettings(latitude_deg=50.45))
     s_true, a_true = true_triangular(d.truth_params)
     assert np.abs(r.accel_bias - d.truth_params["accel_bias"]).max() < 0.015  # 1.5 mg
     assert np.abs(r.accel_scale - s_true).max() < 5e-4

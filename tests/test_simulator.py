@@ -119,7 +119,7 @@ def test_sensitivity_quantisation_and_saturation():
     # the simulator's pipeline clips too: a 1 g tilt seen at a ±2 g range with a +150 mg bias
     # stays below the limit, while an absurd gravity saturates every z sample
     sim, a = arrays(SimSettings(scenario="static", seed=1, duration_s=2.0, errors=False,
-                                gravity=30.0))
+                                gravity_mps2=30.0))
     assert (a["raw"][:, 2] == 32767).all()
     d = from_session(_session_from(sim, a))
     assert d.saturated[:, 2].all() and not d.saturated[:, 3:].any()

@@ -8,7 +8,7 @@ Works on :class:`~imucal.io.imu_data.ImuData` (SI units, sensor frame); the nume
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime, timezone
 
 import numpy as np
@@ -25,14 +25,17 @@ from imucal.io.calibration_file import FORMAT, MODEL
 from imucal.io.imu_data import ImuData
 
 METHODS = ("auto", "six", "multi")
+USES = ("means", "samples")
+STARTS = ("auto", "six", "nominal")
+SELECTIONS = ("per-sample", "summed")
 MIN_ROTATIONS = 8
 """Moves between poses needed to fit the gyro's nine matrix entries (each gives two equations)."""
 DEFAULT_LATITUDE_FOR_GRAVITY = 45.0
 
 
-@dataclass
+@dataclass(frozen=True)
 class CalibrationSettings:
-    """How to calibrate. Times in s, gravity in m/s², angles in degrees."""
+    """How to calibrate; validated on construction (ImucalError names the problem)."""
 
     method: str = "auto"
     """auto (multi when there are enough poses, else six), six or multi."""
@@ -42,17 +45,23 @@ class CalibrationSettings:
     start: str = "auto"
     """multi start values: auto (six-position result when all six orientations exist, else
     nominal), six, nominal."""
-    gravity: float | None = None
-    latitude: float | None = None
-    height: float = 0.0
-    heading: float | None = None
+    gravity_mps2: float | None = None
+    """Local gravity; default: normal gravity at ``latitude_deg`` (or at 45°)."""
+    latitude_deg: float | None = None
+    """Sets normal gravity, and the Earth rate removed from the gyro bias."""
+    height_m: float = 0.0
+    """Height above the ellipsoid, with ``latitude_deg``."""
+    heading_deg: float | None = None
+    """Heading of the sensor x axis, clockwise from north: also removes the horizontal Earth
+    rate."""
     window_s: float = 1.0
     """Detector window (rounded to an odd number of samples, at least 11)."""
     init_s: float = 10.0
     """Initial still period that sets the detector threshold."""
-    threshold: float | None = None
+    threshold_m2_per_s4: float | None = None
     """Absolute detector threshold, ‖var‖ in (m/s²)²; overrides init_s and the multipliers."""
     multipliers: tuple[float, ...] = tuple(range(2, 11))
+    """Threshold multipliers of the initial period's variance norm to try (dimensionless)."""
     min_still_s: float = 1.0
     samples_per_pose: int | None = None
     """Use only the first N samples of each still interval (imu_tk uses 100)."""
@@ -60,12 +69,37 @@ class CalibrationSettings:
     """How to pick the threshold multiplier: lowest residual per sample, or "summed" cost."""
     min_poses: int = 12
     max_angle_deg: float = 5.0
-    clip: ClipSettings = field(default_factory=lambda: DEFAULT_CLIP)
+    clip: ClipSettings = DEFAULT_CLIP
     gyro_rotations: bool = True
     use_annotations: bool = True
 
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
+        if self.use not in USES:
+            raise ImucalError("--use must be samples or means")
+        if self.start not in STARTS:
+            raise ImucalError("--start must be auto, six or nominal")
+        if self.selection not in SELECTIONS:
+            raise ImucalError("--selection must be per-sample or summed")
+        if self.gravity_mps2 is not None and not 9.7 < self.gravity_mps2 < 9.9:
+            raise ImucalError(f"--gravity {self.gravity_mps2} is not a value of g on Earth "
+                              "(9.78–9.84 m/s²); give it in m/s²")
+        if self.latitude_deg is not None and not -90 <= self.latitude_deg <= 90:
+            raise ImucalError("--latitude must be between -90 and 90 degrees")
+        for name, flag in (("window_s", "--window"), ("init_s", "--init"),
+                           ("min_still_s", "--min-still")):
+            if not getattr(self, name) > 0:
+                raise ImucalError(f"{flag} must be positive (seconds)")
+        if self.threshold_m2_per_s4 is not None and not self.threshold_m2_per_s4 > 0:
+            raise ImucalError("--threshold must be positive ((m/s²)²)")
+        if self.samples_per_pose is not None and self.samples_per_pose < 2:
+            raise ImucalError("--samples-per-pose must be at least 2")
+        if self.min_poses < 6:
+            raise ImucalError("--min-poses must be at least 6")
 
-DEFAULT_SETTINGS = CalibrationSettings()
+
+DEFAULT_CALIBRATION = CalibrationSettings()
 
 
 @dataclass
@@ -168,16 +202,13 @@ class CalibrationResult:
 
 
 def resolve_gravity(settings: CalibrationSettings) -> tuple[float, str]:
-    if settings.gravity is not None:
-        if not 9.7 < settings.gravity < 9.9:
-            raise ImucalError(f"--gravity {settings.gravity} is not a value of g on Earth "
-                              "(9.78–9.84 m/s²); give it in m/s²")
-        return settings.gravity, "given"
-    if settings.latitude is not None:
-        if not -90 <= settings.latitude <= 90:
-            raise ImucalError("--latitude must be between -90 and 90 degrees")
-        g = grav.normal_gravity(settings.latitude, settings.height)
-        return g, f"normal gravity at {settings.latitude:g}° latitude, {settings.height:g} m"
+    """Local gravity (m/s²) and where it came from."""
+    if settings.gravity_mps2 is not None:
+        return settings.gravity_mps2, "given"
+    if settings.latitude_deg is not None:
+        g = grav.normal_gravity(settings.latitude_deg, settings.height_m)
+        return g, (f"normal gravity at {settings.latitude_deg:g}° latitude, "
+                   f"{settings.height_m:g} m")
     g = grav.normal_gravity(DEFAULT_LATITUDE_FOR_GRAVITY, 0.0)
     return g, "default: normal gravity at 45° latitude (give --gravity or --latitude)"
 
@@ -243,8 +274,9 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float,
         return [StillInterval(a, b, data.accel[a:b].mean(axis=0)) for a, b in spans
                 if b - a > min_len]
 
-    if settings.threshold is not None:
-        return intervals_at(settings.threshold), None, f"detector (threshold {settings.threshold:g})"
+    if settings.threshold_m2_per_s4 is not None:
+        return (intervals_at(settings.threshold_m2_per_s4), None,
+                f"detector (threshold {settings.threshold_m2_per_s4:g})")
     n_init = int(round(settings.init_s * rate))
     if n_init + 1 > data.n:
         raise ImucalError(f"the recording is shorter than the initial still period "
@@ -272,10 +304,9 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float,
     return best[2], best[1], "detector"
 
 
-def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_SETTINGS) -> CalibrationResult:
+def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION,
+              ) -> CalibrationResult:
     """Calibrate accelerometer and gyro from a session with still poses (SI units in)."""
-    if settings.method not in METHODS:
-        raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
     g, g_source = resolve_gravity(settings)
     warnings: list[str] = []
     ivs, mult, iv_source = detect_intervals(data, settings, g)
@@ -356,13 +387,13 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_SETTINGS) -
     # gyro
     ups = [(iv.accel_mean - bias) @ matrix.T for iv in ivs]
     ups = [u / np.linalg.norm(u) for u in ups]
-    gb = gyro_bias([data.gyro[iv.start:iv.stop] for iv in ivs], ups, settings.latitude,
-                   settings.heading, settings.clip)
+    gb = gyro_bias([data.gyro[iv.start:iv.stop] for iv in ivs], ups, settings.latitude_deg,
+                   settings.heading_deg, settings.clip)
     gyro_matrix = np.eye(3)
     gyro_sigma = None
     gyro_method = "bias only (still intervals)"
     gyro_resid = None
-    if settings.heading is not None and len(ivs) > 1:
+    if settings.heading_deg is not None and len(ivs) > 1:
         warnings.append("--heading applies the horizontal Earth rate to every pose: right only "
                         "if no pose was turned about the vertical")
     if settings.gyro_rotations and len(ivs) > MIN_ROTATIONS:

@@ -4,30 +4,47 @@ noise characterisation, per axis, for a still recording (SI units, sensor frame)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from imucal import mpu6050
 from imucal.algo import allan
-from imucal.algo.clipped_stats import ClipSettings, clipped_window_means
+from imucal.algo.clipped_stats import BASIC_VALUES, DEFAULT_CLIP, ClipSettings, clipped_window_means
 from imucal.algo.noise_model import NoiseFit, fit_noise
 from imucal.algo.static_intervals import variance_norm
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
 SENSORS = ("accel", "gyro")
+TAU_SPACINGS = ("octave", "log")
 UNITS = {"accel": ("m/s²", "m/s²/√Hz", "m/s³/√Hz"), "gyro": ("rad/s", "rad/s/√Hz", "rad/s²/√Hz")}
 
 
-@dataclass
+@dataclass(frozen=True)
 class DriftSettings:
-    """Window C (samples), clip half-width k (σ), basic value; τ spacing for the Allan curve."""
+    """How to characterise a still recording; validated on construction."""
 
-    clip: ClipSettings = field(default_factory=ClipSettings)
+    clip: ClipSettings = DEFAULT_CLIP
+    """Window C (samples), clip half-width k (σ) and basic value of the clipped drift estimate."""
     tau_spacing: str = "octave"
+    """Allan τ grid: octave (1, 2, 4, … samples) or log (``per_decade`` per decade)."""
     per_decade: int = 10
+    """τ values per decade of the log grid (count)."""
     max_series_points: int = 2000
+    """Window estimates kept for plots (count; decimated by averaging beyond it)."""
+
+    def __post_init__(self) -> None:
+        if self.clip.window < 2:
+            raise ImucalError("--window must be at least 2 samples")
+        if not self.clip.k > 0:
+            raise ImucalError("--clip must be positive")
+        if self.clip.basic not in BASIC_VALUES:
+            raise ImucalError(f"--basic must be one of {', '.join(BASIC_VALUES)}")
+        if self.tau_spacing not in TAU_SPACINGS:
+            raise ImucalError("--tau must be octave or log")
+        if self.per_decade < 1 or self.max_series_points < 2:
+            raise ImucalError("per_decade must be ≥ 1 and max_series_points ≥ 2")
 
 
 DEFAULT_DRIFT = DriftSettings()
@@ -178,10 +195,6 @@ def _decimate(t: np.ndarray, v: np.ndarray, n: int):
 def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult:
     """Drift statistics and noise parameters of a still recording."""
     clip = settings.clip
-    if clip.window < 2:
-        raise ImucalError("--window must be at least 2 samples")
-    if clip.k <= 0:
-        raise ImucalError("--clip must be positive")
     segs = data.segments()
     if data.n < 10 * clip.window:
         raise ImucalError(f"{data.name}: {data.n} samples is too short for drift statistics; "

@@ -4,7 +4,7 @@ methods, its accuracy against ground truth, and the in-flight gyro drift."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -21,35 +21,25 @@ from imucal.algo.attitude.quaternion_filter import QuaternionFilterSettings, qua
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, tilt_quaternion
 from imucal.algo.attitude.vqf_wrapper import vqf_attitude
+from imucal.analysis.fuse_settings import (
+    DEFAULT_FUSE,
+    FUSE_TYPES,
+    METHOD_DEFAULTS,
+    SWEEP_GRIDS,
+    SWEEP_PARAMETERS,
+    AccelFuse,
+    CompensationFuse,
+    ComplementaryFuse,
+    FuseSettings,
+    GyroFuse,
+    QuaternionFuse,
+    VqfFuse,
+)
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
-METHODS = ("gyro", "accel", "complementary", "compensation", "quaternion", "vqf", "vqf-offline",
-           "smoother")
 YAW_NOTE = ("yaw comes from the gyro alone (6 axes have no heading reference) and drifts; "
             "roll and pitch are referenced to gravity")
-
-
-@dataclass
-class FuseSettings:
-    """Method parameters. Gains are dimensionless, time constants in s."""
-
-    method: str = "complementary"
-    gain: float = 0.95
-    """complementary: K."""
-    order: int = 3
-    """compensation: 1 or 3."""
-    time_constant: float = 5.0
-    """compensation: T of F(p), s."""
-    form: str = "vector"
-    """compensation: vector (any attitude) or euler (the thesis' roll/pitch form)."""
-    tau: float = 3.0
-    """quaternion and smoother: accelerometer low-pass time constant, s."""
-    kinematics: str = "quaternion"
-    """gyro: quaternion or euler (the thesis' Euler-angle equations)."""
-    initial_bias: bool = True
-    """gyro, complementary, compensation: subtract the gyro mean of the first still period
-    (pre-flight bias calibration), when the recording starts still."""
 
 
 @dataclass
@@ -65,8 +55,8 @@ class FuseResult:
         return np.degrees(r), np.degrees(p), np.degrees(np.unwrap(y))
 
 
-def _bias0(data: ImuData, s: FuseSettings, notes: list[str]):
-    if not s.initial_bias:
+def _bias0(data: ImuData, initial: bool, notes: list[str]) -> np.ndarray:
+    if not initial:
         return np.zeros(3)
     b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
     if b is None:
@@ -89,53 +79,41 @@ def _alignment_bias(data: ImuData, notes: list[str], seconds: float = 1.0):
     return None
 
 
-def fuse(data: ImuData, s: FuseSettings) -> FuseResult:
-    """Attitude at every sample by ``s.method``."""
-    if s.method not in METHODS:
-        raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
+def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
+    """Attitude at every sample by the method ``s`` is the settings of."""
+    if not isinstance(s, FUSE_TYPES):
+        raise ImucalError(f"fuse settings must be one of {', '.join(t.__name__ for t in FUSE_TYPES)}"
+                          f", not {type(s).__name__}")
     g, a, t, fs = data.gyro, data.accel, data.t, data.rate_hz
     if len(data.gaps) and s.method in ("vqf", "vqf-offline", "smoother", "compensation"):
         notes = [f"{data.dropped} dropped samples: the filters step over the gaps"]
     else:
         notes = []
-    if s.method == "accel":
+    if isinstance(s, AccelFuse):
         return FuseResult("accel", tilt_quaternion(a), None, notes)
-    if s.method == "gyro":
-        b = _bias0(data, s, notes)
+    if isinstance(s, GyroFuse):
+        b = _bias0(data, s.initial_bias, notes)
         q0 = initial_attitude(a, fs)
-        if s.kinematics == "euler":
-            q = euler_kinematics(g - b, t, q0)
-        elif s.kinematics == "quaternion":
-            q = strapdown(g - b, t, q0)
-        else:
-            raise ImucalError("--kinematics must be quaternion or euler")
+        q = euler_kinematics(g - b, t, q0) if s.kinematics == "euler" else strapdown(g - b, t, q0)
         return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes)
-    if s.method == "complementary":
-        if not 0.0 <= s.gain <= 1.0:
-            raise ImucalError("--gain must be within 0..1 (0: accelerometer only, 1: gyro only)")
-        b = _bias0(data, s, notes)
+    if isinstance(s, ComplementaryFuse):
+        b = _bias0(data, s.initial_bias, notes)
         return FuseResult("complementary", complementary(g - b, a, t, s.gain), None, notes)
-    if s.method == "compensation":
-        if s.order not in (1, 3):
-            raise ImucalError("--order must be 1 or 3")
-        if s.time_constant <= 0:
-            raise ImucalError("--time-constant must be positive (seconds)")
-        b = _bias0(data, s, notes)
+    if isinstance(s, CompensationFuse):
+        b = _bias0(data, s.initial_bias, notes)
         f = compensation if s.form == "vector" else compensation_euler
-        return FuseResult("compensation", f(g - b, a, t, fs, s.order, s.time_constant), None,
+        return FuseResult("compensation", f(g - b, a, t, fs, s.order, s.time_constant_s), None,
                           notes)
-    if s.method == "quaternion":
-        if s.tau <= 0:
-            raise ImucalError("--tau must be positive (seconds)")
+    if isinstance(s, QuaternionFuse):
         b0 = _alignment_bias(data, notes)
-        q, b, _ = quaternion_filter(g, a, t, initial_attitude(a, fs),
-                                    QuaternionFilterSettings(tau_s=s.tau), b0=b0)
-        return FuseResult("quaternion", q, b, notes)
-    if s.method in ("vqf", "vqf-offline"):
-        q, b = vqf_attitude(g, a, t, offline=s.method == "vqf-offline")
-        return FuseResult(s.method, q, b, notes)
-    q, b = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau))
-    return FuseResult("smoother", q, b, notes)
+        q, bq, _ = quaternion_filter(g, a, t, initial_attitude(a, fs),
+                                     QuaternionFilterSettings(tau_s=s.tau_s), b0=b0)
+        return FuseResult("quaternion", q, bq, notes)
+    if isinstance(s, VqfFuse):
+        q, bq = vqf_attitude(g, a, t, offline=s.offline)
+        return FuseResult(s.method, q, bq, notes)
+    q, bq = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau_s))
+    return FuseResult("smoother", q, bq, notes)
 
 
 # ------------------------------------------------------------------------------ evaluation
@@ -283,16 +261,19 @@ class SweepResult:
     equivalent_time_constant_s: np.ndarray | None
 
 
-def sweep(data: ImuData, method: str, values: np.ndarray, q_true: np.ndarray | None,
+def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndarray | None,
           base: FuseSettings | None = None) -> SweepResult:
     """Score every value of the method's parameter: complementary gain K, compensation time
-    constant T, quaternion τ."""
-    base = base or FuseSettings()
-    param = {"complementary": "gain", "compensation": "time_constant", "quaternion": "tau"}.get(
-        method)
-    if param is None:
+    constant T, quaternion τ (``values`` None: the method's :data:`SWEEP_GRIDS`). ``base``: the
+    method's other settings."""
+    if method not in SWEEP_PARAMETERS:
         raise ImucalError("sweep works for complementary (gains), compensation (time "
                           "constants) and quaternion (tau)")
+    field_name, param = SWEEP_PARAMETERS[method]
+    base = base if base is not None else METHOD_DEFAULTS[method]
+    if base.method != method:
+        raise ImucalError(f"sweep {method}: the base settings are {base.method}'s")
+    values = parse_range(SWEEP_GRIDS[method]) if values is None else values
     scores = []
     if q_true is None:
         if method != "complementary":
@@ -307,13 +288,13 @@ def sweep(data: ImuData, method: str, values: np.ndarray, q_true: np.ndarray | N
         kind = "reference_free_deg"
     else:
         for v in values:
-            s = FuseSettings(**{**base.__dict__, "method": method, param: float(v)})
+            s = replace(base, **{field_name: float(v)})
             scores.append(inclination_rmse_deg(fuse(data, s).q, q_true))
         kind = "inclination_rmse_deg"
-    scores = np.array([np.nan if x is None else x for x in scores], float)
-    best = float(values[int(np.nanargmin(scores))])
+    score_arr = np.array([np.nan if x is None else x for x in scores], float)
+    best = float(values[int(np.nanargmin(score_arr))])
     etc = None
     if method == "complementary":
         dt = 1.0 / data.rate_hz
         etc = np.array([equivalent_time_constant(k, dt) for k in values])
-    return SweepResult(method, param, np.asarray(values, float), scores, kind, best, etc)
+    return SweepResult(method, param, np.asarray(values, float), score_arr, kind, best, etc)

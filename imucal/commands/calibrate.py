@@ -89,19 +89,14 @@ def calibrate_cmd(
 
     if export is not None and export not in EXPORTS:
         raise ImucalError(f"--export must be one of {', '.join(EXPORTS)}")
-    if use not in ("samples", "means"):
-        raise ImucalError("--use must be samples or means")
-    if start not in ("auto", "six", "nominal"):
-        raise ImucalError("--start must be auto, six or nominal")
-    if selection not in ("per-sample", "summed"):
-        raise ImucalError("--selection must be per-sample or summed")
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
     settings = CalibrationSettings(
-        method=method, use=use, start=start, gravity=gravity, latitude=latitude, height=height,
-        heading=heading, window_s=window, init_s=init, threshold=threshold,
-        min_still_s=min_still, min_poses=min_poses, selection=selection,
-        samples_per_pose=samples_per_pose, use_annotations=not no_annotations,
+        method=method, use=use, start=start, gravity_mps2=gravity, latitude_deg=latitude,
+        height_m=height, heading_deg=heading, window_s=window, init_s=init,
+        threshold_m2_per_s4=threshold, min_still_s=min_still, min_poses=min_poses,
+        selection=selection, samples_per_pose=samples_per_pose,
+        use_annotations=not no_annotations,
     )
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
     result = calibrate(data, settings)
     obj = result.to_json()
     if export == "i2cdevlib":

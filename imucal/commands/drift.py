@@ -22,7 +22,6 @@ from imucal.commands.common import (
     print_json,
     warn,
 )
-from imucal.errors import ImucalError
 
 
 def drift_cmd(
@@ -52,19 +51,16 @@ def drift_cmd(
     (white-noise density, bias instability, random walk, quantisation) come from the
     overlapping Allan deviation, with confidence intervals. Record the sensor still, after it
     has warmed up; an hour or more shows the random walk."""
-    from imucal.algo.clipped_stats import BASIC_VALUES, ClipSettings
+    from imucal.algo.clipped_stats import ClipSettings
     from imucal.analysis.drift import DriftSettings, drift
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"--kalibr": kalibr}, [session, calibration])
 
-    if basic not in BASIC_VALUES:
-        raise ImucalError(f"--basic must be one of {', '.join(BASIC_VALUES)}")
-    if tau not in ("octave", "log"):
-        raise ImucalError("--tau must be octave or log")
+    settings = DriftSettings(clip=ClipSettings(window, clip, basic), tau_spacing=tau)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
-    result = drift(data, DriftSettings(clip=ClipSettings(window, clip, basic), tau_spacing=tau))
+    result = drift(data, settings)
     for w in result.warnings:
         warn(w)
     obj = result.to_json()

@@ -10,6 +10,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from imucal.analysis.fuse_settings import SWEEP_GRIDS
 from imucal.commands.common import (
     AccelRange,
     AccelUnit,
@@ -68,22 +69,18 @@ def fuse_cmd(
     implies) is reported too."""
     from imucal.analysis.fuse import (
         YAW_NOTE,
-        FuseSettings,
         fuse,
         inclination_rmse_deg,
         inflight_drift,
     )
+    from imucal.analysis.fuse_settings import fuse_settings
     from imucal.io.attitude_csv import write_attitude_csv
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"-o": output}, [session, reference, calibration])
+    settings = fuse_settings(method, gain=gain, order=order, time_constant_s=time_constant,
+                             form=form, tau_s=tau, kinematics=kinematics)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
-    settings = FuseSettings(method=method, gain=gain, order=order, time_constant=time_constant,
-                            form=form, tau=tau, kinematics=kinematics)
-    if form not in ("vector", "euler"):
-        from imucal.errors import ImucalError
-
-        raise ImucalError("--form must be vector or euler")
     result = fuse(data, settings)
     q_true = load_reference(data, reference)
     rmse = inclination_rmse_deg(result.q, q_true) if q_true is not None else None
@@ -130,10 +127,10 @@ def sweep_cmd(
                                         "(--time-constants) or quaternion (--taus).")]
     = "complementary",
     gains: Annotated[str, typer.Option(help="complementary gains K: start:stop:step or a "
-                                       "comma list.")] = "0:1:0.05",
+                                       "comma list.")] = SWEEP_GRIDS["complementary"],
     time_constants: Annotated[str, typer.Option(help="compensation T values, s.")]
-    = "0.5,1,2,3,5,8,13",
-    taus: Annotated[str, typer.Option(help="quaternion τ values, s.")] = "0.5,1,2,3,4,6,10",
+    = SWEEP_GRIDS["compensation"],
+    taus: Annotated[str, typer.Option(help="quaternion τ values, s.")] = SWEEP_GRIDS["quaternion"],
     order: Annotated[int, typer.Option(help="compensation: order of F(p).")] = 3,
     reference: Reference = None,
     calibration: CalibrationPath = None,
@@ -149,13 +146,15 @@ def sweep_cmd(
     Without ground truth the complementary gain gets a reference-free score: the
     accelerometer is held out in quasi-static intervals and the estimate there is compared
     with the accelerometer's tilt."""
-    from imucal.analysis.fuse import FuseSettings, parse_range, sweep
+    from imucal.analysis.fuse import parse_range, sweep
+    from imucal.analysis.fuse_settings import CompensationFuse
 
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
     values = parse_range({"complementary": gains, "compensation": time_constants,
                           "quaternion": taus}.get(method, gains))
     q_true = load_reference(data, reference)
-    res = sweep(data, method, values, q_true, FuseSettings(order=order))
+    res = sweep(data, method, values, q_true,
+                CompensationFuse(order=order) if method == "compensation" else None)
     obj = {"method": method, "gains": res.values.tolist(),
            "inclination_rmse_deg": res.scores.tolist(), "best_gain": res.best,
            "parameter": res.parameter, "score": res.score_kind}

@@ -125,13 +125,8 @@ def demo_cmd(
 
     from imucal.analysis.calibrate import CalibrationSettings, calibrate
     from imucal.analysis.drift import drift
-    from imucal.analysis.fuse import (
-        FuseSettings,
-        fuse,
-        inclination_rmse_deg,
-        parse_range,
-        sweep,
-    )
+    from imucal.analysis.fuse import fuse, inclination_rmse_deg, sweep
+    from imucal.analysis.fuse_settings import ComplementaryFuse, SmootherFuse
     from imucal.io.calibration_file import Calibration, apply_calibration, write_calibration
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.load import load_imu
@@ -170,7 +165,7 @@ def demo_cmd(
             paths["flight"])
         step(3)
         cal_data = load_imu(paths["calibration"])
-        cal_result = calibrate(cal_data, CalibrationSettings(latitude=50.45, height=180.0))
+        cal_result = calibrate(cal_data, CalibrationSettings(latitude_deg=50.45, height_m=180.0))
         cal_file = output / "cal.json"
         write_calibration(cal_file, cal_result.to_json())
         cal = Calibration(cal_result.accel_bias, cal_result.accel_matrix, cal_result.gyro_bias,
@@ -185,12 +180,12 @@ def demo_cmd(
         flight_raw = load_imu(paths["flight"])
         flight = apply_calibration(flight_raw, cal)
         q_true = flight.truth_q
-        comp = fuse(flight, FuseSettings(method="complementary", gain=0.95))
-        best = fuse(flight, FuseSettings(method="smoother"))
+        comp = fuse(flight, ComplementaryFuse(gain=0.95))
+        best = fuse(flight, SmootherFuse())
         rm_comp = inclination_rmse_deg(comp.q, q_true)
         rm_best = inclination_rmse_deg(best.q, q_true)
         step(6)
-        sw = sweep(flight, "complementary", parse_range("0:1:0.05"), q_true)
+        sw = sweep(flight, "complementary", None, q_true)
         step(7)
         rep = Report("imucal demo report", "three simulated MPU-6050 recordings: a 26-pose "
                      "calibration capture, 30 minutes still, 2 minutes of flight")

@@ -49,10 +49,8 @@ def simulate_cmd(
     DLPF, bias random walk, temperature drift, the Earth's rotation and local gravity. Truth
     (attitude, rates, the true errors and noise parameters) is stored in the session for tests
     and evaluation."""
-    from imucal.sim.simulator import SCENARIOS, SimSettings, simulate
+    from imucal.sim.simulator import SimSettings, simulate
 
-    if scenario not in SCENARIOS:
-        raise ImucalError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
     if compression not in ("lz4", "zstd", "none"):
         raise ImucalError("--compression must be lz4, zstd or none")
     settings = SimSettings(

@@ -33,13 +33,12 @@ def analyse(raw, *, info=None, calibration=None, attitude=None, method: str | No
     when it is still, attitude (and a gain sweep against truth) when it moves."""
     from imucal.analysis.drift import drift
     from imucal.analysis.fuse import (
-        FuseSettings,
         fuse,
         inclination_rmse_deg,
-        parse_range,
         quasi_static,
         sweep,
     )
+    from imucal.analysis.fuse_settings import DEFAULT_FUSE, fuse_settings
     from imucal.io.calibration_file import apply_calibration
 
     def step(msg):
@@ -61,16 +60,13 @@ def analyse(raw, *, info=None, calibration=None, attitude=None, method: str | No
                               if q_true is not None else None))
     elif method is not None or moving:
         step("attitude")
-        r = fuse(data, FuseSettings(method=method or "complementary"))
+        r = fuse(data, fuse_settings(method) if method is not None else DEFAULT_FUSE)
         content.fused.append((r, inclination_rmse_deg(r.q, q_true) if q_true is not None
                               else None))
     if content.fused and q_true is not None and content.fused[0][0].method in (
             "complementary", "compensation", "quaternion"):
         step("gain sweep")
-        m = content.fused[0][0].method
-        vals = {"complementary": "0:1:0.05", "compensation": "0.5,1,2,3,5,8,13",
-                "quaternion": "0.5,1,2,3,4,6,10"}[m]
-        content.sweep = sweep(data, m, parse_range(vals), q_true)
+        content.sweep = sweep(data, content.fused[0][0].method, None, q_true)
     return content
 
 

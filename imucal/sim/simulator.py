@@ -49,9 +49,9 @@ _DEFAULTS = {
 }
 
 
-@dataclass
+@dataclass(frozen=True)
 class SimSettings:
-    """What to simulate. ``None`` means the scenario's default."""
+    """What to simulate. ``None`` means the scenario's default. Validated on construction."""
 
     scenario: str = "static"
     seed: int = 0
@@ -67,8 +67,8 @@ class SimSettings:
     dlpf_cfg: int = 3
     latitude_deg: float = 50.45
     height_m: float = 180.0
-    gravity: float | None = None
-    """Local gravity, m/s²; default: normal gravity at the latitude and height."""
+    gravity_mps2: float | None = None
+    """Local gravity; default: normal gravity at the latitude and height."""
     errors: bool = True
     """Draw unit errors within datasheet tolerances (False: an ideal sensor)."""
     noise: NoiseSettings = field(default_factory=lambda: DEFAULT_NOISE)
@@ -83,6 +83,35 @@ class SimSettings:
     gaps: int = 0
     """Number of dropouts (each losing 1–50 consecutive samples) to put in the stream."""
     start_time: str = "2026-01-01T00:00:00+00:00"
+    """ISO 8601 time of the first sample."""
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise ImucalError(
+                f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}"
+            )
+        if self.accel_range_g is not None and self.accel_range_g not in mpu6050.ACCEL_RANGES:
+            raise ImucalError(f"accelerometer range must be one of {mpu6050.ACCEL_RANGES} g")
+        if self.gyro_range_dps is not None and self.gyro_range_dps not in mpu6050.GYRO_RANGES:
+            raise ImucalError(f"gyro range must be one of {mpu6050.GYRO_RANGES} deg/s")
+        if self.dlpf_cfg not in mpu6050.DLPF_TABLE:
+            raise ImucalError("DLPF setting must be 0..6")
+        if self.rate_hz is not None and not 4.0 <= self.rate_hz <= INTERNAL_RATE_HZ:
+            raise ImucalError("simulated rate must be between 4 and 1000 Hz")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ImucalError("the simulated duration must be positive (seconds)")
+        if (self.poses is not None and self.poses < 1) or (
+                self.samples_per_pose is not None and self.samples_per_pose < 1):
+            raise ImucalError("poses and samples per pose must be at least 1")
+        if not -90.0 <= self.latitude_deg <= 90.0:
+            raise ImucalError("latitude must be between -90 and 90 degrees")
+        if self.gravity_mps2 is not None and not self.gravity_mps2 > 0:
+            raise ImucalError("gravity must be positive (m/s²)")
+        if self.gaps < 0 or self.jitter_us < 0:
+            raise ImucalError("gaps and timestamp jitter cannot be negative")
+
+
+DEFAULT_SIM = SimSettings()
 
 
 @dataclass
@@ -102,10 +131,6 @@ class Simulation:
 
     def __init__(self, settings: SimSettings):
         s = settings
-        if s.scenario not in SCENARIOS:
-            raise ImucalError(
-                f"unknown scenario {s.scenario!r}; choose one of {', '.join(SCENARIOS)}"
-            )
         rate, duration, arange, grange = _DEFAULTS[s.scenario]
         s = replace(
             s,
@@ -114,21 +139,14 @@ class Simulation:
             gyro_range_dps=s.gyro_range_dps or grange,
             warmup_c=(0.0 if s.scenario == "static" else 1.5) if s.warmup_c is None
             else s.warmup_c,
-        )
-        if s.accel_range_g not in mpu6050.ACCEL_RANGES:
-            raise ImucalError(f"accelerometer range must be one of {mpu6050.ACCEL_RANGES} g")
-        if s.gyro_range_dps not in mpu6050.GYRO_RANGES:
-            raise ImucalError(f"gyro range must be one of {mpu6050.GYRO_RANGES} deg/s")
-        if s.dlpf_cfg not in mpu6050.DLPF_TABLE:
-            raise ImucalError("DLPF setting must be 0..6")
-        if not 4.0 <= s.rate_hz <= INTERNAL_RATE_HZ:
-            raise ImucalError("simulated rate must be between 4 and 1000 Hz")
+        )  # validated again (SimSettings.__post_init__) with the scenario's defaults filled in
+        assert s.rate_hz is not None and s.warmup_c is not None
         self.settings = s
         self.rng = np.random.default_rng(s.seed)
         self.div = mpu6050.divider_for_rate(s.rate_hz, s.dlpf_cfg)
         self.step = max(1, round(INTERNAL_RATE_HZ / s.rate_hz))  # internal samples per output
         self.nominal_rate = INTERNAL_RATE_HZ / self.step
-        self.gravity = s.gravity if s.gravity else grav.normal_gravity(s.latitude_deg, s.height_m)
+        self.gravity = s.gravity_mps2 if s.gravity_mps2 else grav.normal_gravity(s.latitude_deg, s.height_m)
         self.earth_rate = grav.earth_rate_enu(s.latitude_deg)
         self.errors = SensorErrors.draw(self.rng, DATASHEET_TOLERANCES) if s.errors \
             else SensorErrors.ideal()

@@ -1,0 +1,154 @@
+"""The settings of `imucal fuse` and `imucal sweep`: one frozen type per method (its type selects
+the method), each with its defaults and validation, and the sweep grids.
+
+Kept free of the numerical imports so that the command line can list the choices cheaply."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any, ClassVar
+
+from imucal.errors import ImucalError
+
+METHODS = ("gyro", "accel", "complementary", "compensation", "quaternion", "vqf", "vqf-offline",
+           "smoother")
+KINEMATICS = ("quaternion", "euler")
+FORMS = ("vector", "euler")
+
+
+@dataclass(frozen=True)
+class AccelFuse:
+    """``accel``: tilt from the accelerometer alone (no parameters)."""
+
+    method: ClassVar[str] = "accel"
+
+
+@dataclass(frozen=True)
+class GyroFuse:
+    """``gyro``: rate integration only (drifts)."""
+
+    method: ClassVar[str] = "gyro"
+    kinematics: str = "quaternion"
+    """quaternion or euler (the thesis' Euler-angle equations)."""
+    initial_bias: bool = True
+    """Subtract the gyro mean of the first still period (pre-flight bias calibration), when the
+    recording starts still."""
+
+    def __post_init__(self) -> None:
+        if self.kinematics not in KINEMATICS:
+            raise ImucalError("--kinematics must be quaternion or euler")
+
+
+@dataclass(frozen=True)
+class ComplementaryFuse:
+    """``complementary``: the thesis' Arduino filter."""
+
+    method: ClassVar[str] = "complementary"
+    gain: float = 0.95
+    """K in angle = K·(angle + ω·dt) + (1 − K)·angle_acc (dimensionless, 0..1)."""
+    initial_bias: bool = True
+    """As :attr:`GyroFuse.initial_bias`."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.gain <= 1.0:
+            raise ImucalError("--gain must be within 0..1 (0: accelerometer only, 1: gyro only)")
+
+
+@dataclass(frozen=True)
+class CompensationFuse:
+    """``compensation``: the thesis' mutual-compensation scheme."""
+
+    method: ClassVar[str] = "compensation"
+    order: int = 3
+    """Order of F(p): 1 or 3."""
+    time_constant_s: float = 5.0
+    """T of F(p), s."""
+    form: str = "vector"
+    """vector (any attitude) or euler (the thesis' roll/pitch form)."""
+    initial_bias: bool = True
+    """As :attr:`GyroFuse.initial_bias`."""
+
+    def __post_init__(self) -> None:
+        if self.order not in (1, 3):
+            raise ImucalError("--order must be 1 or 3")
+        if not self.time_constant_s > 0:
+            raise ImucalError("--time-constant must be positive (seconds)")
+        if self.form not in FORMS:
+            raise ImucalError("--form must be vector or euler")
+
+
+@dataclass(frozen=True)
+class QuaternionFuse:
+    """``quaternion``: the quaternion complementary filter with bias estimation."""
+
+    method: ClassVar[str] = "quaternion"
+    tau_s: float = 3.0
+    """Accelerometer low-pass time constant, s."""
+
+    def __post_init__(self) -> None:
+        if not self.tau_s > 0:
+            raise ImucalError("--tau must be positive (seconds)")
+
+
+@dataclass(frozen=True)
+class VqfFuse:
+    """``vqf`` / ``vqf-offline``: VQF (Laidig & Seel), online or offline."""
+
+    offline: bool = False
+
+    @property
+    def method(self) -> str:
+        return "vqf-offline" if self.offline else "vqf"
+
+
+@dataclass(frozen=True)
+class SmootherFuse:
+    """``smoother``: offline and zero-lag, the most accurate."""
+
+    method: ClassVar[str] = "smoother"
+    tau_s: float = 3.0
+    """Accelerometer low-pass time constant, s."""
+
+    def __post_init__(self) -> None:
+        if not self.tau_s > 0:
+            raise ImucalError("--tau must be positive (seconds)")
+
+
+FuseSettings = (AccelFuse | GyroFuse | ComplementaryFuse | CompensationFuse | QuaternionFuse
+                | VqfFuse | SmootherFuse)
+"""The settings of one method; their type selects the method."""
+
+DEFAULT_FUSE: ComplementaryFuse = ComplementaryFuse()
+METHOD_DEFAULTS: dict[str, FuseSettings] = {
+    "gyro": GyroFuse(), "accel": AccelFuse(), "complementary": DEFAULT_FUSE,
+    "compensation": CompensationFuse(), "quaternion": QuaternionFuse(), "vqf": VqfFuse(),
+    "vqf-offline": VqfFuse(offline=True), "smoother": SmootherFuse(),
+}
+"""Every method's default settings, by method name (the order of :data:`METHODS`)."""
+FUSE_TYPES = (AccelFuse, GyroFuse, ComplementaryFuse, CompensationFuse, QuaternionFuse, VqfFuse,
+              SmootherFuse)
+
+
+def fuse_settings(method: str, **parameters: Any) -> FuseSettings:
+    """The settings of ``method`` with those of ``parameters`` that the method has (the rest
+    are ignored, so one set of command-line options serves every method)."""
+    if method not in METHOD_DEFAULTS:
+        raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
+    base = METHOD_DEFAULTS[method]
+    names = {f.name for f in fields(base)} - {"offline"}
+    return replace(base, **{k: v for k, v in parameters.items() if k in names})
+
+
+
+SWEEP_PARAMETERS: dict[str, tuple[str, str]] = {
+    "complementary": ("gain", "gain"),
+    "compensation": ("time_constant_s", "time_constant"),
+    "quaternion": ("tau_s", "tau"),
+}
+"""Method → (the settings field a sweep varies, its name in sweep results)."""
+SWEEP_GRIDS: dict[str, str] = {
+    "complementary": "0:1:0.05",
+    "compensation": "0.5,1,2,3,5,8,13",
+    "quaternion": "0.5,1,2,3,4,6,10",
+}
+"""The default values each sweepable method is tried at (:func:`parse_range` text)."""
