@@ -86,7 +86,6 @@ def calibrate_cmd(
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"-o": output}, [session])
-
     if export is not None and export not in EXPORTS:
         raise ImucalError(f"--export must be one of {', '.join(EXPORTS)}")
     settings = CalibrationSettings(

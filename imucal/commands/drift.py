@@ -57,7 +57,6 @@ def drift_cmd(
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"--kalibr": kalibr}, [session, calibration])
-
     settings = DriftSettings(clip=ClipSettings(window, clip, basic), tau_spacing=tau)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
     result = drift(data, settings)
