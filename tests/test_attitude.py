@@ -234,3 +234,59 @@ def test_fuse_settings_are_validated_by_the_library():
     # options of other methods are ignored, those of the method taken
     s = fuse_settings("compensation", gain=0.2, order=1, time_constant_s=2.0)
     assert s == CompensationFuse(order=1, time_constant_s=2.0)
+
+
+def test_quaternion_filter_kernel_equals_reference():
+    """The compiled loop and its plain Python twin, through rest, motion and a rejected rest
+    (a slow steady turn), from an alignment and without one, and with a fixed bias."""
+    from imucal.algo.attitude.quaternion_filter import (
+        DEFAULT_QUATERNION,
+        QuaternionCoefficients,
+        filter_reference,
+        initial_variance,
+        run_quaternion_filter,
+    )
+
+    rng = np.random.default_rng(5)
+    n = 1500
+    t = np.cumsum(rng.uniform(0.009, 0.011, n))
+    g = rng.normal(0, 0.01, (n, 3)) + [0.01, -0.02, 0.005]
+    g[500:1000] += np.sin(t[500:1000])[:, None] * [0.5, -0.3, 0.2]
+    g[1100:] += [0.0, 0.0, 0.05]  # steady, but turning: must fail the gate
+    a = np.array([0.3, -0.2, 9.8]) + rng.normal(0, 0.05, (n, 3))
+    a[500:1000] += rng.normal(0, 1.0, (500, 3))
+    q0 = quat.normalize(np.array([1.0, 0.02, -0.01, 0.3]))
+    s = DEFAULT_QUATERNION
+    c = QuaternionCoefficients.from_settings(s, t)
+    for b0, s0, fixed in ((None, None, None), (np.array([0.01, -0.02, 0.005]), np.full(3, 1e-3),
+                                               None),
+                          (None, None, rng.normal(0, 0.01, (n, 3)))):
+        fast = run_quaternion_filter(g, a, t, q0, s, b0, s0, fixed)
+        ref = filter_reference(g, a, t, c, q0, np.zeros(3) if b0 is None else b0,
+                               initial_variance(s, s0), fixed)
+        assert np.allclose(fast.q, ref.q, atol=1e-10)
+        assert np.allclose(fast.bias, ref.bias, atol=1e-12)
+        assert np.allclose(fast.bias_sigma, ref.bias_sigma, atol=1e-12)
+        assert np.array_equal(fast.rest, ref.rest)
+        if fixed is None:  # rest at the start is used; the steady turn is not
+            assert fast.rest[:400].any() and not fast.rest[1100 + 200:].any()
+
+
+def test_bias_estimate_within_truth_on_a_flight(flight):
+    """The flight hovers with the motors running and keeps turning in yaw: the bias must
+    neither learn the turn rate nor run away (within 0.005 rad/s of the truth at every
+    sample after the first seconds), and its σ covers the error."""
+    from imucal.io.calibration_file import Calibration, apply_calibration
+
+    tp = flight.truth_params
+    d = apply_calibration(flight, Calibration(  # a calibration 0.3 deg/s off in every axis
+        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
+        np.array(tp["gyro_bias"]) + np.radians(0.3), np.eye(3), 9.81))
+    m = np.array(tp["gyro_T"])
+    ok = np.all(np.isfinite(d.truth_omega), axis=1)
+    truth = np.mean(d.gyro[ok] - d.truth_omega[ok] @ m.T, axis=0)
+    for method in ("quaternion", "smoother"):
+        r = fuse(d, fuse_settings(method))
+        err = np.abs(r.bias[d.t > 10] - truth)
+        assert err.max() < 0.005, (method, err.max(axis=0))
+        assert np.all(err[-1] < 4 * r.bias_sigma[-1] + 5e-4), (method, err[-1], r.bias_sigma[-1])

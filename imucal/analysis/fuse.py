@@ -16,8 +16,11 @@ from imucal.algo.attitude.complementary import (
     equivalent_time_constant,
 )
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
-from imucal.algo.attitude.offline_bias import initial_bias, rest_mask
-from imucal.algo.attitude.quaternion_filter import QuaternionFilterSettings, quaternion_filter
+from imucal.algo.attitude.offline_bias import initial_bias, rest_mask, still_start
+from imucal.algo.attitude.quaternion_filter import (
+    QuaternionFilterSettings,
+    run_quaternion_filter,
+)
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, tilt_quaternion
 from imucal.algo.attitude.vqf_wrapper import vqf_attitude
@@ -49,6 +52,8 @@ class FuseResult:
     bias: np.ndarray | None
     """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one."""
     notes: list[str] = field(default_factory=list)
+    bias_sigma: np.ndarray | None = None
+    """1σ of the bias estimate (N×3), rad/s, when the method gives one."""
 
     def euler_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r, p, y = quat.to_euler(self.q)
@@ -67,16 +72,13 @@ def _bias0(data: ImuData, initial: bool, notes: list[str]) -> np.ndarray:
 
 
 def _alignment_bias(data: ImuData, notes: list[str], seconds: float = 1.0):
-    """Initial alignment, as a real-time INS does it: when the first ``seconds`` are still,
-    the filter starts from their mean gyro reading as the bias (and their tilt)."""
-    n = max(2, int(round(seconds * data.rate_hz)))
-    if data.n <= n:
-        return None
-    rest = rest_mask(data.gyro[:n], data.accel[:n], data.rate_hz, window_s=min(seconds, 1.0))
-    if rest.all():
-        notes.append(f"initial alignment over the first {seconds:g} s (still)")
-        return data.gyro[:n].mean(axis=0)
-    return None
+    """The first ``seconds``' mean gyro and its 1σ (rad/s) when they are still (the filter
+    starts from them), else (None, None)."""
+    start = still_start(data.gyro, data.accel, data.rate_hz, seconds)
+    if start is None:
+        return None, None
+    notes.append(f"initial alignment over the first {seconds:g} s (still)")
+    return start
 
 
 def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
@@ -105,15 +107,16 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
         return FuseResult("compensation", f(g - b, a, t, fs, s.order, s.time_constant_s), None,
                           notes)
     if isinstance(s, QuaternionFuse):
-        b0 = _alignment_bias(data, notes)
-        q, bq, _ = quaternion_filter(g, a, t, initial_attitude(a, fs),
-                                     QuaternionFilterSettings(tau_s=s.tau_s), b0=b0)
-        return FuseResult("quaternion", q, bq, notes)
+        b0, b0_sigma = _alignment_bias(data, notes)
+        r = run_quaternion_filter(g, a, t, initial_attitude(a, fs),
+                                  QuaternionFilterSettings(tau_s=s.tau_s), b0=b0,
+                                  b0_sigma=b0_sigma)
+        return FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma)
     if isinstance(s, VqfFuse):
         q, bq = vqf_attitude(g, a, t, offline=s.offline)
         return FuseResult(s.method, q, bq, notes)
-    q, bq = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau_s))
-    return FuseResult("smoother", q, bq, notes)
+    q, bq, sigma = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau_s), with_sigma=True)
+    return FuseResult("smoother", q, bq, notes, sigma)
 
 
 # ------------------------------------------------------------------------------ evaluation

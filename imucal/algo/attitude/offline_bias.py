@@ -104,3 +104,23 @@ def initial_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
         if t[b - 1] - t[a] >= min_s:
             return gyro[a:b].mean(axis=0)
     return None
+
+
+def alignment_sigma(gyro: np.ndarray, rate_hz: float) -> np.ndarray:
+    """1σ (rad/s) of a still period's mean gyro as a bias: the white noise averaged over the
+    period with the samples' correlation (a 0.1 s correlation time allowed for the DLPF and
+    aliased vibration), and a floor of 0.01 deg/s for the bias that is not white."""
+    n_eff = max(1.0, len(gyro) / max(1.0, 0.1 * rate_hz))
+    return np.sqrt(gyro.var(axis=0) / n_eff + math.radians(0.01) ** 2)
+
+
+def still_start(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
+                seconds: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """Initial alignment, as a real-time INS does it: when the first ``seconds`` are still,
+    their mean gyro reading and its 1σ (rad/s) as the starting bias; else None."""
+    n = max(2, int(round(seconds * rate_hz)))
+    if len(gyro) <= n:
+        return None
+    if rest_mask(gyro[:n], accel[:n], rate_hz, window_s=min(seconds, 1.0)).all():
+        return gyro[:n].mean(axis=0), alignment_sigma(gyro[:n], rate_hz)
+    return None

@@ -1,6 +1,5 @@
-"""The `quaternion` method: a quaternion complementary filter with gyro-bias estimation, correct at
-any attitude (no Euler angles inside), with rest detection and rejection of accelerometer
-disturbances by linear acceleration.
+"""The `quaternion` method: a quaternion complementary filter with a Kalman estimate of the gyro
+bias, correct at any attitude (no Euler angles inside).
 
 Structure (inspired by the published structure of VQF, Laidig & Seel 2023; written anew):
   1. strapdown: q_g ← q_g ⊗ exp((ω − b)·dt), the gyro-only attitude in a quasi-inertial frame;
@@ -9,13 +8,30 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
      in an inertial frame but not in the sensor frame, are filtered away rather than followed;
   3. the inclination correction q_c (a rotation about horizontal axes) turns the low-passed a_I
      to vertical, fully, at every step; the output is q = q_c ⊗ q_g;
-  4. gyro bias: at rest (gyro and accelerometer steady for ``rest_s``) the bias follows the
-     low-passed gyro (time constant ``rest_tau_s``); in motion it integrates the corrections
-     slowly (time constant ``bias_tau_s``), so that linear accelerations cannot drag it;
+  4. gyro bias b: a three-state Kalman filter (state b, covariance P, rad/s) —
+       * prediction: P grows by the bias drift allowed (``bias_forgetting_s``), never beyond
+         its initial value;
+       * in motion the correction of step 3 is the measurement: a bias error δb makes the
+         estimate turn by R·δb per second, which the correction takes back, so
+         −c/dt ≈ lp(R)·b_true (R the attitude's rotation matrix, lp the same low-pass as step 2,
+         whose lag the correction has); only its horizontal (world x, y) part is observed, the
+         vertical part is a weak pseudo-measurement towards zero (``bias_vertical_forgetting``);
+         each innovation is clipped to ``bias_clip_dps``;
+       * at rest the low-passed gyro is a direct measurement of b. Rest needs the gyro and the
+         accelerometer steady: their short averages (``rest_short_tau_s``, which removes motor
+         vibration above a few hertz) within thresholds of their long averages for
+         ``rest_s``, and the low-passed gyro consistent with the bias estimate (a χ² gate on
+         the innovation with P). A slow turn or a hover that is still turning is steady, but
+         its rate is far from the bias and fails the gate: the filter abstains instead of
+         learning the turn rate as bias.
+     The bias σ over time is √diag(P).
   5. samples whose |a| is beyond ``reject_g``·g from g can be left out of the low-pass (off by
      default: leaving out only the large peaks of a back-and-forth motion biases the average,
      while the low-pass in frame I already removes linear accelerations that average out).
 The attitude at sample k includes that sample's gyro and accelerometer readings.
+
+The compiled loop :func:`_filter` has a plain Python twin, :func:`filter_reference`, written
+with the numpy quaternion helpers; a test keeps them equal.
 """
 
 from __future__ import annotations
@@ -26,183 +42,463 @@ from dataclasses import dataclass
 import numpy as np
 
 from imucal._numba import njit
+from imucal.algo import quaternion as quat
+from imucal.algo.attitude.kernels import _exp, _mul, _rot
+from imucal.mpu6050 import G0
 
 
 @dataclass(frozen=True)
 class QuaternionFilterSettings:
     tau_s: float = 3.0
     """Accelerometer low-pass time constant in the quasi-inertial frame, s (the gain)."""
-    bias_tau_s: float = 100.0
-    """Time constant of bias learning from corrections during motion, s (0: off)."""
     rest_s: float = 1.5
+    """Time the sensor must stay steady before it counts as at rest, s."""
     rest_gyro_dps: float = 2.0
-    rest_acc: float = 0.5
-    """m/s², deviation from the low-passed accelerometer allowed at rest."""
-    rest_tau_s: float = 1.0
-    """Time constant of the bias following the gyro at rest, s (0: off)."""
+    """Deviation of the short-averaged gyro from its long average allowed at rest, deg/s."""
+    rest_acc_mps2: float = 0.5
+    """Deviation of the short-averaged accelerometer from its long average allowed, m/s²."""
+    rest_filter_tau_s: float = 0.5
+    """Time constant of the long averages of the rest detector, s."""
+    rest_short_tau_s: float = 0.05
+    """Time constant of the short averages (vibration pre-filter) of the rest detector, s."""
+    rest_gate: float = 4.0
+    """Rest is accepted only when the low-passed gyro is within this many σ (Mahalanobis, with
+    the bias covariance P plus bias_sigma_rest_dps²) of the bias estimate."""
+    bias_sigma_init_dps: float = 0.5
+    """Prior σ of the bias when the filter starts without an initial alignment, deg/s."""
+    bias_sigma_motion_dps: float = 0.1
+    """Steady-state σ the bias reaches from motion updates alone, deg/s."""
+    bias_sigma_rest_dps: float = 0.03
+    """Steady-state σ the bias reaches from rest updates alone, deg/s."""
+    bias_forgetting_s: float = 100.0
+    """Time over which the bias may drift by bias_sigma_motion_dps (process noise), s."""
+    bias_vertical_forgetting: float = 1e-4
+    """Weight of the pseudo-measurement pulling the unobservable (world-vertical) part of the
+    bias to zero, relative to a motion measurement."""
+    bias_clip_dps: float = 2.0
+    """Largest bias innovation one motion update may use, deg/s."""
+    bias_estimation: bool = True
+    """False: the bias stays at its initial value."""
     butterworth: bool = True
     """Low-pass: a second-order Butterworth at f_c = √2/(2πτ) (regular sampling), else two
     first-order stages."""
     reject_g: float = 100.0
     """Accelerometer samples with | |a| − g | > reject_g·g are left out of the low-pass."""
-    gravity: float = 9.81
+    gravity_mps2: float = G0
 
 
 DEFAULT_QUATERNION = QuaternionFilterSettings()
 
+# indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
+_B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
+_TAU, _REST_MIN, _REST_TAU, _REST_SHORT, _REST_GYR, _REST_ACC = 5, 6, 7, 8, 9, 10
+_P0, _V, _W_MOTION, _W_VERT, _W_REST, _CLIP, _GATE2, _REJECT, _G, _ESTIMATE = range(11, 21)
+_GATE_VAR = 21
+_N_COEF = 22
+
+
+@dataclass(frozen=True)
+class QuaternionCoefficients:
+    """What the per-sample loop needs that is the same at every sample, derived once from the
+    settings and the nominal sample period (SI units: s, rad/s, (rad/s)², m/s²)."""
+
+    biquad: tuple[float, float, float, float, float]
+    """(b0, b1, b2, a1, a2) of the Butterworth low-pass; zeros: two first-order stages."""
+    tau_s: float
+    rest_min_s: float
+    rest_tau_s: float
+    rest_short_tau_s: float
+    rest_gyro_rad_s: float
+    rest_acc_mps2: float
+    bias_p0: float
+    """Initial (and largest) bias variance, (rad/s)²."""
+    bias_v_per_s: float
+    """Bias process noise, (rad/s)² per second."""
+    w_motion: float
+    w_vertical: float
+    w_rest: float
+    """Measurement variances of the motion, vertical and rest updates, (rad/s)²."""
+    bias_clip_rad_s: float
+    rest_gate2: float
+    rest_gate_var: float
+    """Variance of the rest rate about the bias allowed besides P (σ_rest²), (rad/s)²."""
+    reject_g: float
+    gravity_mps2: float
+    estimate_bias: bool
+
+    @classmethod
+    def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray) -> QuaternionCoefficients:
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
+        v_step = math.radians(s.bias_sigma_motion_dps) ** 2 * dt / s.bias_forgetting_s
+        p_motion = math.radians(s.bias_sigma_motion_dps) ** 2
+        p_rest = math.radians(s.bias_sigma_rest_dps) ** 2
+        # W such that the steady state of P ← (P + V)·W/(P + V + W) is p: W = p²/V + p
+        w_motion = p_motion ** 2 / v_step + p_motion
+        return cls(
+            biquad=_butter(s.tau_s, t) if s.butterworth else (0.0,) * 5,
+            tau_s=s.tau_s, rest_min_s=s.rest_s, rest_tau_s=s.rest_filter_tau_s,
+            rest_short_tau_s=s.rest_short_tau_s, rest_gyro_rad_s=math.radians(s.rest_gyro_dps),
+            rest_acc_mps2=s.rest_acc_mps2, bias_p0=math.radians(s.bias_sigma_init_dps) ** 2,
+            bias_v_per_s=v_step / dt, w_motion=w_motion,
+            w_vertical=w_motion / max(s.bias_vertical_forgetting, 1e-10),
+            w_rest=p_rest ** 2 / v_step + p_rest, bias_clip_rad_s=math.radians(s.bias_clip_dps),
+            rest_gate2=s.rest_gate ** 2, rest_gate_var=p_rest, reject_g=s.reject_g,
+            gravity_mps2=s.gravity_mps2,
+            estimate_bias=s.bias_estimation)
+
+    def as_array(self) -> np.ndarray:
+        a = np.zeros(_N_COEF)
+        a[_B0:_A2 + 1] = self.biquad
+        a[_TAU], a[_REST_MIN], a[_REST_TAU] = self.tau_s, self.rest_min_s, self.rest_tau_s
+        a[_REST_SHORT], a[_REST_GYR] = self.rest_short_tau_s, self.rest_gyro_rad_s
+        a[_REST_ACC], a[_P0], a[_V] = self.rest_acc_mps2, self.bias_p0, self.bias_v_per_s
+        a[_W_MOTION], a[_W_VERT], a[_W_REST] = self.w_motion, self.w_vertical, self.w_rest
+        a[_CLIP], a[_GATE2], a[_REJECT] = self.bias_clip_rad_s, self.rest_gate2, self.reject_g
+        a[_G], a[_ESTIMATE] = self.gravity_mps2, 1.0 if self.estimate_bias else 0.0
+        a[_GATE_VAR] = self.rest_gate_var
+        return a
+
+
+@dataclass
+class QuaternionFilterResult:
+    q: np.ndarray
+    """Attitude, N×4."""
+    bias: np.ndarray
+    """Gyro bias estimate, N×3, rad/s."""
+    bias_sigma: np.ndarray
+    """1σ of the bias estimate, N×3, rad/s (√diag P)."""
+    rest: np.ndarray
+    """Rest flags (rest updates of the bias), N."""
+
 
 @njit(cache=True, nogil=True)
-def _qmul(aw, ax, ay, az, bw, bx, by, bz):
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
+def _inv3(m):
+    """Inverse of a symmetric positive definite 3×3 matrix."""
+    a, b, c = m[0, 0], m[0, 1], m[0, 2]
+    d, e, f = m[1, 1], m[1, 2], m[2, 2]
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    det = a * c00 + b * c01 + c * c02
+    out = np.empty((3, 3))
+    out[0, 0], out[0, 1], out[0, 2] = c00 / det, c01 / det, c02 / det
+    out[1, 0], out[1, 1], out[1, 2] = c01 / det, (a * f - c * c) / det, (b * c - a * e) / det
+    out[2, 0], out[2, 1], out[2, 2] = c02 / det, (b * c - a * e) / det, (a * d - b * b) / det
+    return out
 
 
 @njit(cache=True, nogil=True)
-def _rotate(qw, qx, qy, qz, vx, vy, vz):
-    # v' = q v q*
-    tx = 2.0 * (qy * vz - qz * vy)
-    ty = 2.0 * (qz * vx - qx * vz)
-    tz = 2.0 * (qx * vy - qy * vx)
-    return (vx + qw * tx + qy * tz - qz * ty,
-            vy + qw * ty + qz * tx - qx * tz,
-            vz + qw * tz + qx * ty - qy * tx)
-
-
-@njit(cache=True, nogil=True)
-def _filter(gyr, acc, t, q0, b0, tau, bias_tau, rest_n_s, rest_gyr, rest_acc, rest_tau,
-            rej, g, out_q, out_b, out_rest, fixed_bias, use_fixed, bq):
+def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, out_p, out_rest):
+    """The per-sample loop. Inputs gyr, acc (N×3), t (N); coefficients ``coef``
+    (QuaternionCoefficients.as_array); initial state q0 (4), b0 (3), p0 (3, variances);
+    ``fixed_bias`` (N×3, used when ``use_fixed``); outputs out_q (N×4), out_b, out_p (N×3),
+    out_rest (N)."""
     n = gyr.shape[0]
-    # q_g starts as identity; the correction starts as the given attitude's inclination
+    bq0, bq1, bq2, bqa1, bqa2 = coef[_B0], coef[_B1], coef[_B2], coef[_A1], coef[_A2]
+    tau, g, rej = coef[_TAU], coef[_G], coef[_REJECT]
+    estimate = coef[_ESTIMATE] > 0.0 and not use_fixed
     gw, gx, gy, gz = 1.0, 0.0, 0.0, 0.0
     cw, cx, cy, cz = q0[0], q0[1], q0[2], q0[3]
-    bx, by, bz = b0[0], b0[1], b0[2]
-    # low-pass state (two first-order stages ≈ critically damped second order), in frame I
-    l1x, l1y, l1z = acc[0, 0], acc[0, 1], acc[0, 2]
-    l2x, l2y, l2z = l1x, l1y, l1z
-    if bq[0] > 0.0:  # biquad state for a steady input equal to the first sample
-        l2x, l2y, l2z = (bq[2] - bq[4]) * acc[0, 0], (bq[2] - bq[4]) * acc[0, 1], \
-            (bq[2] - bq[4]) * acc[0, 2]
-        l1x = (1.0 - bq[0]) * acc[0, 0]
-        l1y = (1.0 - bq[0]) * acc[0, 1]
-        l1z = (1.0 - bq[0]) * acc[0, 2]
-    # rest detection low-passes
-    rg0, rg1, rg2 = gyr[0, 0], gyr[0, 1], gyr[0, 2]
-    ra0, ra1, ra2 = acc[0, 0], acc[0, 1], acc[0, 2]
+    b = np.empty(3)
+    b[:] = b0
+    P = np.zeros((3, 3))
+    for i in range(3):
+        P[i, i] = p0[i]
+    # accelerometer low-pass state in frame I, and the same low-pass of R (9) and R·b (2)
+    m = 14
+    x0 = np.zeros(m)
+    x0[0], x0[1], x0[2] = acc[0, 0], acc[0, 1], acc[0, 2]
+    r0 = np.zeros(3)
+    # R of the start attitude, and R·b0
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = 1.0
+        r0[0], r0[1], r0[2] = _rot(cw, cx, cy, cz, e[0], e[1], e[2])
+        for i in range(3):
+            x0[3 + 3 * i + j] = r0[i]
+    for i in range(2):
+        x0[12 + i] = x0[3 + 3 * i] * b[0] + x0[4 + 3 * i] * b[1] + x0[5 + 3 * i] * b[2]
+    s1 = np.empty(m)
+    s2 = np.empty(m)
+    if bq0 > 0.0:  # biquad state for a steady input equal to x0
+        for i in range(m):
+            s1[i] = (1.0 - bq0) * x0[i]
+            s2[i] = (bq2 - bqa2) * x0[i]
+    else:
+        s1[:] = x0
+        s2[:] = x0
+    xin = np.empty(m)
+    y = np.empty(m)
+    # rest detector: long and short low-passes of gyro and accelerometer
+    rg = np.empty(3)
+    rs = np.empty(3)
+    ra = np.empty(3)
+    rsa = np.empty(3)
+    for i in range(3):
+        rg[i] = gyr[0, i]
+        rs[i] = gyr[0, i]
+        ra[i] = acc[0, i]
+        rsa[i] = acc[0, i]
     rest_time = 0.0
+    H = np.zeros((3, 3))
+    e = np.zeros(3)
+    w = np.zeros(3)
     for k in range(n):
         dt = t[k] - t[k - 1] if k > 0 else (t[1] - t[0] if n > 1 else 0.0)
-        wx, wy, wz = gyr[k, 0], gyr[k, 1], gyr[k, 2]
-        sx, sy, sz = acc[k, 0], acc[k, 1], acc[k, 2]
         if use_fixed:
-            bx, by, bz = fixed_bias[k, 0], fixed_bias[k, 1], fixed_bias[k, 2]
+            b[0], b[1], b[2] = fixed_bias[k, 0], fixed_bias[k, 1], fixed_bias[k, 2]
         # --- rest detection
-        al = dt / (rest_n_s / 3.0 + dt) if rest_n_s > 0 else 1.0
-        rg0 += al * (wx - rg0)
-        rg1 += al * (wy - rg1)
-        rg2 += al * (wz - rg2)
-        ra0 += al * (sx - ra0)
-        ra1 += al * (sy - ra1)
-        ra2 += al * (sz - ra2)
-        dg = math.sqrt((wx - rg0) ** 2 + (wy - rg1) ** 2 + (wz - rg2) ** 2)
-        da = math.sqrt((sx - ra0) ** 2 + (sy - ra1) ** 2 + (sz - ra2) ** 2)
-        if dg < rest_gyr and da < rest_acc:
-            rest_time += dt
-        else:
-            rest_time = 0.0
-        at_rest = rest_time >= rest_n_s
+        al = dt / (coef[_REST_TAU] + dt) if coef[_REST_TAU] > 0 else 1.0
+        als = dt / (coef[_REST_SHORT] + dt) if coef[_REST_SHORT] > 0 else 1.0
+        dg = 0.0
+        da = 0.0
+        for i in range(3):
+            rg[i] += al * (gyr[k, i] - rg[i])
+            rs[i] += als * (gyr[k, i] - rs[i])
+            ra[i] += al * (acc[k, i] - ra[i])
+            rsa[i] += als * (acc[k, i] - rsa[i])
+            dg += (rs[i] - rg[i]) ** 2
+            da += (rsa[i] - ra[i]) ** 2
+        steady = dg < coef[_REST_GYR] ** 2 and da < coef[_REST_ACC] ** 2
+        if steady and estimate:  # χ² gate: the rest rate must be the bias, not a slow turn
+            S = P.copy()
+            for i in range(3):
+                S[i, i] += coef[_GATE_VAR]
+            Si = _inv3(S)
+            d2 = 0.0
+            for i in range(3):
+                for j in range(3):
+                    d2 += (rg[i] - b[i]) * Si[i, j] * (rg[j] - b[j])
+            steady = d2 < coef[_GATE2]
+        rest_time = rest_time + dt if steady else 0.0
+        at_rest = rest_time >= coef[_REST_MIN]
         out_rest[k] = at_rest
-        if at_rest and rest_tau > 0 and not use_fixed:
-            be = dt / (rest_tau + dt)
-            bx += be * (rg0 - bx)
-            by += be * (rg1 - by)
-            bz += be * (rg2 - bz)
         # --- strapdown step: the sample's rate over the interval that ends at it
-        rx, ry, rz = (wx - bx) * dt, (wy - by) * dt, (wz - bz) * dt
-        ang = math.sqrt(rx * rx + ry * ry + rz * rz)
-        s = math.sin(0.5 * ang) / ang if ang > 1e-12 else 0.5 - ang * ang / 48.0
-        gw, gx, gy, gz = _qmul(gw, gx, gy, gz, math.cos(0.5 * ang), s * rx, s * ry, s * rz)
+        dw, dx, dy, dz = _exp((gyr[k, 0] - b[0]) * dt, (gyr[k, 1] - b[1]) * dt,
+                              (gyr[k, 2] - b[2]) * dt)
+        gw, gx, gy, gz = _mul(gw, gx, gy, gz, dw, dx, dy, dz)
         nrm = math.sqrt(gw * gw + gx * gx + gy * gy + gz * gz)
         gw, gx, gy, gz = gw / nrm, gx / nrm, gy / nrm, gz / nrm
-        # --- accelerometer into frame I, low-pass there
+        # --- accelerometer into frame I, low-pass there; the correction c (world x, y)
+        c0 = 0.0
+        c1 = 0.0
+        corrected = False
+        sx, sy, sz = acc[k, 0], acc[k, 1], acc[k, 2]
         na = math.sqrt(sx * sx + sy * sy + sz * sz)
         if abs(na - g) <= rej * g and tau > 0:
-            ix, iy, iz = _rotate(gw, gx, gy, gz, sx, sy, sz)
-            if bq[0] > 0.0:  # second-order Butterworth, direct form II transposed
-                yx = bq[0] * ix + l1x
-                yy = bq[0] * iy + l1y
-                yz = bq[0] * iz + l1z
-                l1x = bq[1] * ix - bq[3] * yx + l2x
-                l1y = bq[1] * iy - bq[3] * yy + l2y
-                l1z = bq[1] * iz - bq[3] * yz + l2z
-                l2x = bq[2] * ix - bq[4] * yx
-                l2y = bq[2] * iy - bq[4] * yy
-                l2z = bq[2] * iz - bq[4] * yz
-                fx, fy, fz = yx, yy, yz
+            xin[0], xin[1], xin[2] = _rot(gw, gx, gy, gz, sx, sy, sz)
+            ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
+            for j in range(3):
+                e[:] = 0.0
+                e[j] = 1.0
+                r0[0], r0[1], r0[2] = _rot(ow, ox, oy, oz, e[0], e[1], e[2])
+                for i in range(3):
+                    xin[3 + 3 * i + j] = r0[i]
+            for i in range(2):
+                xin[12 + i] = xin[3 + 3 * i] * b[0] + xin[4 + 3 * i] * b[1] \
+                    + xin[5 + 3 * i] * b[2]
+            if bq0 > 0.0:  # second-order Butterworth, direct form II transposed
+                for i in range(m):
+                    y[i] = bq0 * xin[i] + s1[i]
+                    s1[i] = bq1 * xin[i] - bqa1 * y[i] + s2[i]
+                    s2[i] = bq2 * xin[i] - bqa2 * y[i]
             else:  # two first-order stages (critically damped), for irregular sampling
-                c1 = dt / (0.5 * tau + dt)
-                l1x += c1 * (ix - l1x)
-                l1y += c1 * (iy - l1y)
-                l1z += c1 * (iz - l1z)
-                l2x += c1 * (l1x - l2x)
-                l2y += c1 * (l1y - l2y)
-                l2z += c1 * (l1z - l2z)
-                fx, fy, fz = l2x, l2y, l2z
+                a1 = dt / (0.5 * tau + dt)
+                for i in range(m):
+                    s1[i] += a1 * (xin[i] - s1[i])
+                    s2[i] += a1 * (s1[i] - s2[i])
+                    y[i] = s2[i]
             # --- inclination correction: turn q_c·lp to vertical
-            ex, ey, ez = _rotate(cw, cx, cy, cz, fx, fy, fz)
+            ex, ey, ez = _rot(cw, cx, cy, cz, y[0], y[1], y[2])
             ne = math.sqrt(ex * ex + ey * ey + ez * ez)
             if ne > 0:
                 ex, ey, ez = ex / ne, ey / ne, ez / ne
                 qw_ = math.sqrt(max((ez + 1.0) * 0.5, 0.0))
                 if qw_ > 1e-6:
-                    dx, dy = 0.5 * ey / qw_, -0.5 * ex / qw_  # rotation taking e to z
-                    # bias learning from the correction (world → sensor frame)
-                    if bias_tau > 0 and not at_rest and dt > 0 and not use_fixed:
-                        # correction rotation vector ≈ 2·(dx, dy, 0), world frame
-                        ow, ox, oy, oz = _qmul(cw, cx, cy, cz, gw, gx, gy, gz)
-                        vx, vy, vz = _rotate(ow, -ox, -oy, -oz, 2.0 * dx, 2.0 * dy, 0.0)
-                        bx -= vx / bias_tau
-                        by -= vy / bias_tau
-                        bz -= vz / bias_tau
-                    cw, cx, cy, cz = _qmul(qw_, dx, dy, 0.0, cw, cx, cy, cz)
+                    hx, hy = 0.5 * ey / qw_, -0.5 * ex / qw_  # rotation taking e to z
+                    c0, c1 = 2.0 * hx, 2.0 * hy
+                    corrected = True
+                    cw, cx, cy, cz = _mul(qw_, hx, hy, 0.0, cw, cx, cy, cz)
                     nrm = math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
                     cw, cx, cy, cz = cw / nrm, cx / nrm, cy / nrm, cz / nrm
-        # --- output: q = q_c ⊗ q_g after this sample's gyro and accelerometer
-        ow, ox, oy, oz = _qmul(cw, cx, cy, cz, gw, gx, gy, gz)
+        # --- bias: Kalman prediction and update
+        if estimate and dt > 0:
+            for i in range(3):
+                if P[i, i] < coef[_P0]:
+                    P[i, i] += coef[_V] * dt
+            update = False
+            if at_rest:
+                H[:, :] = 0.0
+                for i in range(3):
+                    H[i, i] = 1.0
+                    e[i] = rg[i] - b[i]
+                    w[i] = coef[_W_REST]
+                update = True
+            elif corrected:
+                for i in range(3):
+                    for j in range(3):
+                        H[i, j] = y[3 + 3 * i + j]
+                hb0 = H[0, 0] * b[0] + H[0, 1] * b[1] + H[0, 2] * b[2]
+                hb1 = H[1, 0] * b[0] + H[1, 1] * b[1] + H[1, 2] * b[2]
+                hb2 = H[2, 0] * b[0] + H[2, 1] * b[1] + H[2, 2] * b[2]
+                e[0] = -c0 / dt + y[12] - hb0
+                e[1] = -c1 / dt + y[13] - hb1
+                e[2] = -hb2
+                w[0], w[1], w[2] = coef[_W_MOTION], coef[_W_MOTION], coef[_W_VERT]
+                for i in range(3):
+                    e[i] = min(max(e[i], -coef[_CLIP]), coef[_CLIP])
+                update = True
+            if update:
+                PHt = P @ H.T
+                S = H @ PHt
+                for i in range(3):
+                    S[i, i] += w[i]
+                K = PHt @ _inv3(S)
+                b += K @ e
+                P = P - K @ (H @ P)
+                P = 0.5 * (P + P.T)
+        ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
-        out_b[k, 0], out_b[k, 1], out_b[k, 2] = bx, by, bz
+        for i in range(3):
+            out_b[k, i] = b[i]
+            out_p[k, i] = P[i, i]
 
 
-def _butter(tau: float, t: np.ndarray) -> np.ndarray:
+def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: QuaternionCoefficients,
+                     q0: np.ndarray, b0: np.ndarray, p0: np.ndarray,
+                     fixed_bias: np.ndarray | None = None) -> QuaternionFilterResult:
+    """The plain Python version of :func:`_filter` (same steps, numpy quaternion helpers and
+    matrices; slow — for the test that keeps the two equal)."""
+    n = len(t)
+    c = coef
+    bq = np.array(c.biquad)
+    estimate = c.estimate_bias and fixed_bias is None
+    q_g = np.array([1.0, 0.0, 0.0, 0.0])
+    q_c = np.asarray(q0, float).copy()
+    b = np.asarray(b0, float).copy()
+    P = np.diag(np.asarray(p0, float))
+
+    def lp_input(a_i: np.ndarray, q: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        R = quat.to_matrix(q)
+        return np.concatenate([a_i, R.ravel(), (R @ bias)[:2]])
+
+    x0 = lp_input(acc[0], q_c, b)
+    s1, s2 = ((1 - bq[0]) * x0, (bq[2] - bq[4]) * x0) if bq[0] > 0 else (x0.copy(), x0.copy())
+    rg, rs, ra, rsa = gyr[0].copy(), gyr[0].copy(), acc[0].copy(), acc[0].copy()
+    rest_time = 0.0
+    out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
+                                 np.zeros(n, bool))
+    for k in range(n):
+        dt = t[k] - t[k - 1] if k > 0 else (t[1] - t[0] if n > 1 else 0.0)
+        if fixed_bias is not None:
+            b = fixed_bias[k].copy()
+        al = dt / (c.rest_tau_s + dt) if c.rest_tau_s > 0 else 1.0
+        als = dt / (c.rest_short_tau_s + dt) if c.rest_short_tau_s > 0 else 1.0
+        rg = rg + al * (gyr[k] - rg)
+        rs = rs + als * (gyr[k] - rs)
+        ra = ra + al * (acc[k] - ra)
+        rsa = rsa + als * (acc[k] - rsa)
+        steady = (np.sum((rs - rg) ** 2) < c.rest_gyro_rad_s ** 2
+                  and np.sum((rsa - ra) ** 2) < c.rest_acc_mps2 ** 2)
+        if steady and estimate:
+            d = rg - b
+            steady = d @ np.linalg.solve(P + c.rest_gate_var * np.eye(3), d) < c.rest_gate2
+        rest_time = rest_time + dt if steady else 0.0
+        at_rest = rest_time >= c.rest_min_s
+        out.rest[k] = at_rest
+        q_g = quat.normalize(quat.multiply(q_g, quat.from_rotvec((gyr[k] - b) * dt)))
+        corr = None
+        if abs(np.linalg.norm(acc[k]) - c.gravity_mps2) <= c.reject_g * c.gravity_mps2 \
+                and c.tau_s > 0:
+            xin = lp_input(quat.rotate(q_g, acc[k]), quat.multiply(q_c, q_g), b)
+            if bq[0] > 0:
+                y = bq[0] * xin + s1
+                s1 = bq[1] * xin - bq[3] * y + s2
+                s2 = bq[2] * xin - bq[4] * y
+            else:
+                a1 = dt / (0.5 * c.tau_s + dt)
+                s1 = s1 + a1 * (xin - s1)
+                s2 = s2 + a1 * (s1 - s2)
+                y = s2.copy()
+            v = quat.rotate(q_c, y[:3])
+            if np.linalg.norm(v) > 0:
+                v = v / np.linalg.norm(v)
+                half = math.sqrt(max((v[2] + 1.0) * 0.5, 0.0))
+                if half > 1e-6:
+                    corr = np.array([v[1] / half, -v[0] / half])  # 2·(x, y) of the rotation
+                    q_c = quat.normalize(quat.multiply(
+                        np.array([half, corr[0] / 2, corr[1] / 2, 0.0]), q_c))
+        if estimate and dt > 0:
+            grow = np.diag(P) < c.bias_p0
+            P = P + np.diag(np.where(grow, c.bias_v_per_s * dt, 0.0))
+            H = W = e = None
+            if at_rest:
+                H, W, e = np.eye(3), np.full(3, c.w_rest), rg - b
+            elif corr is not None:
+                H = y[3:12].reshape(3, 3)
+                e = np.concatenate([-corr / dt + y[12:14], [0.0]]) - H @ b
+                e = np.clip(e, -c.bias_clip_rad_s, c.bias_clip_rad_s)
+                W = np.array([c.w_motion, c.w_motion, c.w_vertical])
+            if H is not None:
+                K = P @ H.T @ np.linalg.inv(H @ P @ H.T + np.diag(W))
+                b = b + K @ e
+                P = P - K @ H @ P
+                P = 0.5 * (P + P.T)
+        out.q[k] = quat.multiply(q_c, q_g)
+        out.bias[k] = b
+        out.bias_sigma[k] = np.diag(P)
+    out.bias_sigma = np.sqrt(np.maximum(out.bias_sigma, 0.0))
+    return out
+
+
+def _butter(tau: float, t: np.ndarray) -> tuple[float, float, float, float, float]:
     """(b0, b1, b2, a1, a2) of the Butterworth low-pass for the median sample period."""
     from scipy import signal
 
     if tau <= 0 or len(t) < 3:
-        return np.zeros(5)
+        return (0.0,) * 5
     dt = float(np.median(np.diff(t)))
     fc = math.sqrt(2.0) / (2.0 * math.pi * tau)
     if not 0 < fc * dt < 0.5:
-        return np.zeros(5)
+        return (0.0,) * 5
     b, a = signal.butter(2, fc, fs=1.0 / dt)
-    return np.array([b[0], b[1], b[2], a[1], a[2]])
+    return (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
+
+
+def initial_variance(settings: QuaternionFilterSettings, b0_sigma: np.ndarray | None):
+    """The starting bias variances: the alignment's σ² when given, else the prior's."""
+    if b0_sigma is None:
+        return np.full(3, math.radians(settings.bias_sigma_init_dps) ** 2)
+    return np.asarray(b0_sigma, float) ** 2 * np.ones(3)
+
+
+def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,
+                          settings: QuaternionFilterSettings = DEFAULT_QUATERNION,
+                          b0: np.ndarray | None = None, b0_sigma: np.ndarray | None = None,
+                          bias: np.ndarray | None = None) -> QuaternionFilterResult:
+    """Attitude, bias and its σ, rest flags. ``q0``: start attitude; ``b0`` and ``b0_sigma``
+    (rad/s): the initial bias and its 1σ (default: zero and the settings' prior σ); ``bias``
+    (N×3): a known bias trajectory to use instead of estimating it."""
+    n = len(t)
+    out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
+                                 np.zeros(n, np.bool_))
+    if n == 0:
+        return out
+    t = np.ascontiguousarray(t, float)
+    coef = QuaternionCoefficients.from_settings(settings, t)
+    _filter(np.ascontiguousarray(gyro, float), np.ascontiguousarray(accel, float), t,
+            coef.as_array(), np.asarray(q0, float),
+            np.zeros(3) if b0 is None else np.asarray(b0, float),
+            initial_variance(settings, b0_sigma),
+            np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
+            bias is not None, out.q, out.bias, out.bias_sigma, out.rest)
+    np.sqrt(np.maximum(out.bias_sigma, 0.0), out=out.bias_sigma)
+    return out
 
 
 def quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,
                       settings: QuaternionFilterSettings = DEFAULT_QUATERNION,
-                      b0: np.ndarray | None = None, bias: np.ndarray | None = None):
-    """Attitude (N×4), gyro bias (N×3, rad/s), rest flags (N). ``q0``: start attitude;
-    ``bias`` (N×3): a known bias trajectory to use instead of estimating it."""
-    n = len(t)
-    out_q = np.empty((n, 4))
-    out_b = np.empty((n, 3))
-    out_rest = np.zeros(n, np.bool_)
-    s = settings
-    _filter(np.ascontiguousarray(gyro, float), np.ascontiguousarray(accel, float),
-            np.ascontiguousarray(t, float), np.asarray(q0, float),
-            np.zeros(3) if b0 is None else np.asarray(b0, float), s.tau_s, s.bias_tau_s,
-            s.rest_s, math.radians(s.rest_gyro_dps), s.rest_acc, s.rest_tau_s, s.reject_g,
-            s.gravity, out_q, out_b, out_rest,
-            np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
-            bias is not None, _butter(s.tau_s, t) if s.butterworth else np.zeros(5))
-    return out_q, out_b, out_rest
+                      b0: np.ndarray | None = None, bias: np.ndarray | None = None,
+                      b0_sigma: np.ndarray | None = None):
+    """Attitude (N×4), gyro bias (N×3, rad/s), rest flags (N) — :func:`run_quaternion_filter`
+    without the σ."""
+    r = run_quaternion_filter(gyro, accel, t, q0, settings, b0, b0_sigma, bias)
+    return r.q, r.bias, r.rest

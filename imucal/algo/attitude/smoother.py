@@ -2,14 +2,19 @@
 
 Two zero-lag estimates of the vertical, averaged:
 
-  * zero-phase: the gyro is integrated with the offline bias trajectory (rest periods,
-    interpolated in time) into a quasi-inertial frame I; the accelerometer, rotated into I, is
+  * zero-phase: the gyro is integrated with the offline bias trajectory into a quasi-inertial
+    frame I; the accelerometer, rotated into I, is
     low-passed forward and backward (``sosfiltfilt``, second-order Butterworth at √2/(2πτ)), and
     the low-passed vector is turned to vertical at every sample. Linear accelerations average out
     in I; the two-way filter has no lag.
   * forward–backward: the causal quaternion filter run forward, and backward in time, with the
     same bias trajectory; their verticals averaged, so each pass's low-pass lag cancels the
     other's.
+
+The offline bias trajectory is a two-filter smoother of the quaternion filter's Kalman bias
+estimate: the filter run forward, and backward in time (each starting from an alignment when
+its end of the recording is still), their estimates combined with inverse-variance weights, so
+the bias at every sample uses the whole recording and has a σ.
 
 The output keeps the heading of the zero-phase estimate (yaw from 6 axes drifts) and turns its
 vertical onto the average by the smallest rotation.
@@ -25,8 +30,12 @@ from scipy import signal
 
 from imucal.algo.attitude import kernels
 from imucal.algo.attitude.gyro_integration import strapdown
-from imucal.algo.attitude.offline_bias import bias_trajectory, rest_mask
-from imucal.algo.attitude.quaternion_filter import QuaternionFilterSettings, quaternion_filter
+from imucal.algo.attitude.offline_bias import still_start
+from imucal.algo.attitude.quaternion_filter import (
+    QuaternionFilterSettings,
+    quaternion_filter,
+    run_quaternion_filter,
+)
 from imucal.algo.attitude.tilt import initial_attitude
 
 
@@ -36,9 +45,8 @@ class SmootherSettings:
     """Accelerometer low-pass time constant of both estimates, s."""
     weight_fb: float = 0.5
     """Weight of the forward–backward estimate in the average (the rest: zero-phase)."""
-    rest_s: float = 1.5
-    rest_gyro_dps: float = 2.0
-    rest_acc: float = 0.5
+    bias: QuaternionFilterSettings = QuaternionFilterSettings()
+    """The filter whose Kalman bias estimate, run both ways, gives the bias trajectory."""
 
 
 DEFAULT_SMOOTHER = SmootherSettings()
@@ -49,14 +57,33 @@ def _unit_mean(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
     return u / np.linalg.norm(u, axis=1, keepdims=True)
 
 
-def offline_bias(gyro, accel, t, rate_hz, s: SmootherSettings = DEFAULT_SMOOTHER):
-    """Rest-period bias trajectory; without rests, the online filter's final estimate."""
-    rest = rest_mask(gyro, accel, rate_hz, s.rest_s, s.rest_gyro_dps, s.rest_acc)
-    fallback = None
-    if not rest.any():
-        _, b_online, _ = quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz))
-        fallback = b_online[-1]
-    return bias_trajectory(t, gyro, rest, fallback=fallback), rest
+def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gyro and times for a pass backward in time: in reversed time the step that ends at
+    sample k starts at k+1, whose reading covers it, and turns the other way."""
+    g_next = np.vstack([gyro[1:], gyro[-1:]])
+    return -g_next[::-1], (t[-1] - t)[::-1]
+
+
+def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                 s: SmootherSettings = DEFAULT_SMOOTHER) -> tuple[np.ndarray, np.ndarray]:
+    """Bias trajectory (N×3) and its 1σ (N×3), rad/s: the forward and backward Kalman bias
+    estimates combined by inverse variance."""
+    if len(t) < 3:
+        return np.zeros((len(t), 3)), np.full((len(t), 3), np.inf)
+    b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
+    fwd = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
+                                s0)
+    gr, tr = _reverse(gyro, t)
+    ar = accel[::-1]
+    b1, s1 = still_start(gr, ar, rate_hz) or (None, None)
+    bwd = run_quaternion_filter(gr, ar, tr, initial_attitude(ar, rate_hz), s.bias, b1, s1)
+    # the backward pass's bias at reversed sample j belongs to the step that ends at k = N−1−j,
+    # whose reading is sample k+1: shift back by one, and turn the sign
+    bb = -np.vstack([bwd.bias[::-1][1:], bwd.bias[:1]])
+    sb = np.vstack([bwd.bias_sigma[::-1][1:], bwd.bias_sigma[:1]])
+    wf, wb = 1.0 / fwd.bias_sigma ** 2, 1.0 / sb ** 2
+    bias = (wf * fwd.bias + wb * bb) / (wf + wb)
+    return bias, 1.0 / np.sqrt(wf + wb)
 
 
 def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
@@ -74,25 +101,26 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
     qs = QuaternionFilterSettings(tau_s=tau_s)
     qf, _, _ = quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), qs, bias=bias)
     rev = slice(None, None, -1)
-    # in reversed time the step that ends at sample k starts at k+1, whose reading covers it
-    g_next = np.vstack([gyro[1:], gyro[-1:]])
-    b_next = np.vstack([bias[1:], bias[-1:]])
-    qb, _, _ = quaternion_filter(-g_next[rev], accel[rev], (t[-1] - t)[rev],
-                                 initial_attitude(accel[rev], rate_hz), qs, bias=-b_next[rev])
+    gr, tr = _reverse(gyro, t)
+    br, _ = _reverse(bias, t)
+    qb, _, _ = quaternion_filter(gr, accel[rev], tr, initial_attitude(accel[rev], rate_hz), qs,
+                                 bias=br)
     u = _unit_mean(kernels.up_in_sensor(qf), kernels.up_in_sensor(qb[rev]), 0.5)
     return kernels.turn_vertical(qf, u)
 
 
 def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
-           settings: SmootherSettings = DEFAULT_SMOOTHER) -> tuple[np.ndarray, np.ndarray]:
-    """Offline attitude (N×4) and the gyro bias trajectory used (N×3, rad/s)."""
+           settings: SmootherSettings = DEFAULT_SMOOTHER,
+           with_sigma: bool = False):
+    """Offline attitude (N×4) and the gyro bias trajectory used (N×3, rad/s); with
+    ``with_sigma`` also the bias' 1σ (N×3, rad/s)."""
     gyro = np.asarray(gyro, float)
     accel = np.asarray(accel, float)
     t = np.asarray(t, float)
-    bias, _ = offline_bias(gyro, accel, t, rate_hz, settings)
-    q_zp = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s)
-    if settings.weight_fb <= 0:
-        return q_zp, bias
-    q_fb = forward_backward(gyro, accel, t, rate_hz, bias, settings.tau_s)
-    u = _unit_mean(kernels.up_in_sensor(q_zp), kernels.up_in_sensor(q_fb), settings.weight_fb)
-    return kernels.turn_vertical(q_zp, u), bias
+    bias, sigma = offline_bias(gyro, accel, t, rate_hz, settings)
+    q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s)
+    if settings.weight_fb > 0:
+        q_fb = forward_backward(gyro, accel, t, rate_hz, bias, settings.tau_s)
+        u = _unit_mean(kernels.up_in_sensor(q), kernels.up_in_sensor(q_fb), settings.weight_fb)
+        q = kernels.turn_vertical(q, u)
+    return (q, bias, sigma) if with_sigma else (q, bias)
