@@ -9,6 +9,7 @@ import pytest
 
 from imucal import mpu6050
 from imucal.algo import quaternion as quat
+from imucal.algo.attitude.gyro_integration import integrate
 from imucal.io.imu_data import from_session
 from imucal.io.load import load_imu
 from imucal.session.reader import read_session
@@ -82,7 +83,7 @@ def test_true_rates_integrate_to_true_attitude():
     q, w, t = a["q"], a["omega"], a["t"]
     # midpoint rate over each step; exact kinematics up to O(dt²)
     mid = 0.5 * (w[1:] + w[:-1])
-    q_int = quat.integrate(q[0], np.vstack([mid, mid[-1:]]), np.diff(t))
+    q_int = integrate(q[0], np.vstack([mid, mid[-1:]]), np.diff(t))
     err = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(q_int * q, axis=1)), 0, 1)))
     assert err.max() < 0.05, err.max()
     roll, pitch, _ = quat.to_euler(q)
@@ -94,7 +95,7 @@ def test_pose_sequence_rates_are_consistent():
     sim, a = arrays(SimSettings(scenario="multi-position", seed=8, poses=6, samples_per_pose=200))
     q, w, t = a["q"], a["omega"], a["t"]
     mid = 0.5 * (w[1:] + w[:-1])
-    q_int = quat.integrate(q[0], np.vstack([mid, mid[-1:]]), np.diff(t))
+    q_int = integrate(q[0], np.vstack([mid, mid[-1:]]), np.diff(t))
     err = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(q_int * q, axis=1)), 0, 1)))
     assert err.max() < 0.05
     # every annotated pose is still: true rate zero, and sees a distinct up direction

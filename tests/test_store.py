@@ -11,7 +11,7 @@ from mcap.writer import CompressionType, Writer
 from imucal.errors import ImucalError, ImucalWarning
 from imucal.session import schema as ss
 from imucal.session.model import Pose, SensorConfig, unwrap_counter
-from imucal.session.reader import read_session, read_session_reference
+from imucal.session.reader import read_session, read_session_reference, truncation_reason
 from imucal.session.writer import SessionWriter, write_session
 
 
@@ -131,6 +131,9 @@ def test_unclosed_file_loads_everything_flushed(tmp_path):
         s = read_session(path)
     assert s.truncated and np.array_equal(s.raw, raw)
     assert s.config.source == "serial"
+    # the reason is a field of the session, not smuggled through its metadata
+    assert "no summary" in s.truncation and truncation_reason(s) == s.truncation
+    assert all(not k.startswith("_") for k in s.metadata)
 
 
 @pytest.mark.parametrize("cut", [0.93, 0.5, 0.11])

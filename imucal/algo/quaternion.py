@@ -129,20 +129,6 @@ def slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
     return multiply(q0, from_rotvec(np.asarray(s)[..., None] * r))
 
 
-def integrate(q0: np.ndarray, omega: np.ndarray, dt: np.ndarray) -> np.ndarray:
-    """Integrate body rates: q[k+1] = q[k] ⊗ exp(ω[k]·dt[k]) (exact for a rate constant over
-    each step). ``omega`` N×3 rad/s in the sensor frame, ``dt`` N-1 or scalar s; returns N×4.
-    (The compiled strapdown kernel, with each step's rate at the step's start.)"""
-    from imucal.algo.attitude.gyro_integration import strapdown
-
-    omega = np.asarray(omega, dtype=float)
-    n = len(omega)
-    dt = np.broadcast_to(np.asarray(dt, dtype=float), (n - 1,))
-    t = np.concatenate([[0.0], np.cumsum(dt)])
-    shifted = np.vstack([omega[:1], omega[:-1]])  # the reading covering the step ending at k
-    return strapdown(shifted, t, normalize(q0))
-
-
 def inclination_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     """Angle (rad) between estimated and true world vertical seen in the sensor frame
     (docs/conventions.md §2): acos(ẑ_S · z_S) with z_S = R(q)ᵀ·(0, 0, 1)."""

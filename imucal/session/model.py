@@ -116,6 +116,8 @@ class Session:
     channels: list[dict] = field(default_factory=list)
     path: Path | None = None
     truncated: bool = False
+    truncation: str = ""
+    """Why the reader stopped early, when ``truncated`` ("" for a complete file)."""
     recovered_bytes: int = 0
     file_bytes: int = 0
     compression: str = ""

@@ -18,6 +18,7 @@ import warnings
 import zlib
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +33,13 @@ _ROS_IMU_FIELDS = {"log_time": ("<u8", ())}
 """/imu/data duplicates /imu/raw in SI: only counted, never decoded (the raw counts are the data)."""
 _TRUTH_FIELDS = {"q": ("<f8", (4,)), "omega": ("<f8", (3,)), "counter": ("<u4", ()),
                  "log_time": ("<u8", ())}
+_HEAD = mr.RECORD_HEADER_SIZE
+"""Opcode and length before every record's body."""
+_MSG_HEAD = mr.MESSAGE_BODY_HEADER_SIZE
+"""Channel id, sequence, log and publish time before a message's data."""
+
+ChunkItem = tuple["int | None", Any]
+"""(channel id, fields) for a run of fixed-size messages, (None, record bytes) for another."""
 
 
 class _Sink:
@@ -128,17 +136,18 @@ class _Reader:
     def on_message_bytes(self, buf, body: int, length: int) -> None:
         """One message record handled alone (unchunked, or not in a run)."""
         cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", buf, body)
-        data = buf[body + 22 : body + length]
+        data = buf[body + _MSG_HEAD : body + length]
         if cid in self.fixed:
             dtype, sink = self.fixed[cid]
-            if length != dtype.itemsize - 9 and dtype == ss.ROS_IMU_RECORD:
+            if length != dtype.itemsize - _HEAD and dtype == ss.ROS_IMU_RECORD:
                 return  # another writer's /imu/data (another frame_id): not ours to read
-            if length != dtype.itemsize - 9:
+            if length != dtype.itemsize - _HEAD:
                 raise ImucalError(
                     f"{self.path.name}: a message on {self.channels[cid].topic} has "
-                    f"{length - 22} bytes, expected {dtype['payload'].itemsize}: wrong schema"
+                    f"{length - _MSG_HEAD} bytes, expected {dtype['payload'].itemsize}: "
+                    "wrong schema"
                 )
-            rec = np.frombuffer(bytes(buf[body - 9 : body + length]), dtype)
+            rec = np.frombuffer(bytes(buf[body - _HEAD : body + length]), dtype)
             sink.add(extract_fields(rec, sink.spec))
         elif cid in self.channels and self.channels[cid].topic == ss.POSE_TOPIC:
             if self.channels[cid].message_encoding == "cdr":
@@ -149,10 +158,11 @@ class _Reader:
                                       ("pose", "start_counter", "stop_counter", "label",
                                        "expected_up") if k in d}))
 
-    def prepare_chunk(self, body: int, length: int, specs: dict) -> list | None:
+    def prepare_chunk(self, body: int, length: int, specs: dict,
+                      ) -> tuple[list[ChunkItem] | None, bytes]:
         """Read, decompress and parse one chunk on a worker thread (pread, the codecs and
-        numpy's copies drop the GIL). Returns its items, or None when the chunk defines
-        schemas or channels and must be walked in order on the main thread."""
+        numpy's copies drop the GIL). Returns its items (None when the chunk defines schemas
+        or channels and must be walked in order on the main thread) and its bytes."""
         data = self.decompress_chunk(body, length)
         return parse_chunk_records(data, specs), data
 
@@ -174,10 +184,10 @@ class _Reader:
     def specs(self) -> dict:
         return {cid: (dtype, sink.spec) for cid, (dtype, sink) in self.fixed.items()}
 
-    def apply(self, items: list) -> None:
+    def apply(self, items: list[ChunkItem]) -> None:
         for cid, value in items:
             if cid is None:
-                self.on_message_bytes(value, 9, len(value) - 9)
+                self.on_message_bytes(value, _HEAD, len(value) - _HEAD)
             else:
                 self.fixed[cid][1].add(value)
 
@@ -199,14 +209,14 @@ class _Reader:
     def read(self) -> None:
         self.read_capacity()
         buf = self.buf
-        items = self.top_level()
-        chunks = [(body, length) for op, body, length in items if op == mr.OP_CHUNK]
+        records = self.top_level()
+        chunks = [(body, length) for op, body, length in records if op == mr.OP_CHUNK]
         pending: dict[int, Future] = {}
         next_chunk = 0
         done_chunk = 0
         with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
-            for op, body, length in items:
-                pos = body - 9
+            for op, body, length in records:
+                pos = body - _HEAD
                 try:
                     if op == mr.OP_CHUNK:
                         while next_chunk < len(chunks) and next_chunk < done_chunk + _AHEAD:
@@ -214,13 +224,13 @@ class _Reader:
                             pending[next_chunk] = pool.submit(self.prepare_chunk, b, n,
                                                               self.specs())
                             next_chunk += 1
-                        items, data = pending.pop(done_chunk).result()
+                        chunk_items, data = pending.pop(done_chunk).result()
                         done_chunk += 1
-                        if items is None:
-                            items = parse_chunk_records(data, self.specs(), self)
-                        self.apply(items)
+                        if chunk_items is None:
+                            chunk_items = parse_chunk_records(data, self.specs(), self)
+                        self.apply(chunk_items or [])
                     elif op == mr.OP_MESSAGE:
-                        self.on_message_bytes(buf.read(pos, length + 9), 9, length)
+                        self.on_message_bytes(buf.read(pos, length + _HEAD), _HEAD, length)
                     elif op == mr.OP_SCHEMA:
                         self.on_schema(buf.read(body, length))
                     elif op == mr.OP_CHANNEL:
@@ -260,7 +270,7 @@ def take_run(data: bytes, pos: int, cid: int, dtype: np.dtype, spec: dict):
     returns (its length in bytes, its fields)."""
     n = (len(data) - pos) // dtype.itemsize
     rec = np.frombuffer(data, dtype, count=n, offset=pos)
-    ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == dtype.itemsize - 9)
+    ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == dtype.itemsize - _HEAD)
     ok &= rec["channel_id"] == cid
     k = n if ok.all() else int(np.argmin(ok))
     run = rec[:k]
@@ -269,25 +279,26 @@ def take_run(data: bytes, pos: int, cid: int, dtype: np.dtype, spec: dict):
     return k * dtype.itemsize, extract_fields(run, spec)
 
 
-def parse_chunk_records(data: bytes, specs: dict, reader: _Reader | None = None) -> list | None:
+def parse_chunk_records(data: bytes, specs: dict, reader: _Reader | None = None,
+                        ) -> list[ChunkItem] | None:
     """Split a decompressed chunk into items: (channel id, fields) for runs of fixed-size
     messages of known channels, (None, record bytes) for any other message.
 
     A schema or channel record inside the chunk changes how the rest must be read: without a
     ``reader`` to register it with, returns None; with one, registers it and goes on."""
-    items: list = []
+    items: list[ChunkItem] = []
     pos, end = 0, len(data)
     while pos < end:
-        if pos + 9 > end:
+        if pos + _HEAD > end:
             raise _Corrupt("chunk ends inside a record")
         op, length = struct.unpack_from("<BQ", data, pos)
-        body = pos + 9
+        body = pos + _HEAD
         if body + length > end:
             raise _Corrupt("chunk ends inside a record")
         if op == mr.OP_MESSAGE:
             cid = struct.unpack_from("<H", data, body)[0]
             fixed = specs.get(cid)
-            if fixed is not None and length == fixed[0].itemsize - 9:
+            if fixed is not None and length == fixed[0].itemsize - _HEAD:
                 size, fields = take_run(data, pos, cid, *fixed)
                 items.append((cid, fields))
                 pos += size
@@ -349,7 +360,7 @@ def truncation_reason(session: Session) -> str:
     """Why the reader stopped early ("" for a complete file)."""
     if not session.truncated:
         return ""
-    return session.metadata.get("_reader", {}).get("problem", "the file is truncated")
+    return session.truncation or "the file is truncated"
 
 
 def _assemble(r: _Reader, path: Path, size: int) -> Session:
@@ -379,8 +390,6 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     if ss.TRUTH_METADATA in r.metadata:
         truth_params = {k: json.loads(v) for k, v in r.metadata[ss.TRUTH_METADATA].items()}
     metadata = dict(r.metadata)
-    if r.truncated:
-        metadata["_reader"] = {"problem": r.problem}
     channels = []
     for c in sorted(r.channels.values(), key=lambda c: c.id):
         schema = r.schemas.get(c.schema_id)
@@ -404,6 +413,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         channels=channels,
         path=path,
         truncated=r.truncated,
+        truncation=r.problem if r.truncated else "",
         recovered_bytes=r.recovered if r.truncated else size,
         file_bytes=size,
         compression=",".join(sorted(r.compressions)),

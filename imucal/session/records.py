@@ -32,6 +32,10 @@ OP_DATA_END = 0x0F
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
+RECORD_HEADER_SIZE = 1 + 8
+"""Bytes before every record's body: opcode (u8) and body length (u64)."""
+MESSAGE_BODY_HEADER_SIZE = 2 + 4 + 8 + 8
+"""Bytes of a Message body before its data: channel id, sequence, log time, publish time."""
 _REC_HEAD = struct.Struct("<BQ")
 FOOTER_SIZE = 1 + 8 + 8 + 8 + 4
 

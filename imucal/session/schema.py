@@ -12,6 +12,8 @@ import struct
 
 import numpy as np
 
+from imucal.session import records as mr
+
 PROFILE = "ros2"
 """MCAP profile: ros2msg schemas with CDR-encoded messages, readable by Foxglove and ROS 2 tools."""
 
@@ -176,7 +178,8 @@ MESSAGE_HEADER = [
     ("log_time", "<u8"),
     ("publish_time", "<u8"),
 ]
-MESSAGE_HEADER_SIZE = 1 + 8 + 2 + 4 + 8 + 8
+MESSAGE_HEADER_SIZE = mr.RECORD_HEADER_SIZE + mr.MESSAGE_BODY_HEADER_SIZE
+"""Bytes of a whole Message record before its payload (the size of ``MESSAGE_HEADER``)."""
 
 
 def record_dtype(payload: np.dtype) -> np.dtype:

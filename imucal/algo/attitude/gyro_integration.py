@@ -81,3 +81,15 @@ def euler_kinematics(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray) -> np.ndar
     _euler(np.ascontiguousarray(gyro, float), np.ascontiguousarray(t, float), float(r0),
            float(p0), float(y0), out)
     return quat.from_euler(out[:, 0], out[:, 1], out[:, 2])
+
+
+def integrate(q0: np.ndarray, omega: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """Integrate body rates: q[k+1] = q[k] ⊗ exp(ω[k]·dt[k]) (exact for a rate constant over
+    each step). ``omega`` N×3 rad/s in the sensor frame, ``dt`` N-1 or scalar s; returns N×4.
+    (The compiled strapdown kernel, with each step's rate at the step's start.)"""
+    omega = np.asarray(omega, dtype=float)
+    n = len(omega)
+    dt = np.broadcast_to(np.asarray(dt, dtype=float), (n - 1,))
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    shifted = np.vstack([omega[:1], omega[:-1]])  # the reading covering the step ending at k
+    return strapdown(shifted, t, quat.normalize(q0))
