@@ -290,3 +290,47 @@ def test_bias_estimate_within_truth_on_a_flight(flight):
         err = np.abs(r.bias[d.t > 10] - truth)
         assert err.max() < 0.005, (method, err.max(axis=0))
         assert np.all(err[-1] < 4 * r.bias_sigma[-1] + 5e-4), (method, err[-1], r.bias_sigma[-1])
+
+
+def test_sweep_refines_to_within_one_percent_of_the_optimum(flight):
+    """The default sweep (log grid of T, then Brent in log T) ends within 1 % of the best RMSE
+    a dense grid finds, and its K and T agree (T = K·dt/(1 − K))."""
+    from imucal.analysis.fuse import sweep
+    from imucal.analysis.fuse_settings import ComplementaryFuse
+
+    res = sweep(flight, "complementary", None, flight.truth_q)
+    assert res.refined.any()
+    dt = 1.0 / flight.rate_hz
+    assert res.best_time_constant_s == pytest.approx(res.best * dt / (1 - res.best), rel=1e-9)
+    dense_t = np.geomspace(res.best_time_constant_s / 3, res.best_time_constant_s * 3, 61)
+    dense = [inclination_rmse_deg(fuse(flight, ComplementaryFuse(time_constant_s=tc)).q,
+                                  flight.truth_q) for tc in dense_t]
+    assert res.best_score <= 1.01 * min(dense)
+    assert res.best_score == pytest.approx(np.nanmin(res.scores))
+
+
+def test_complementary_time_constant_is_the_gain_at_the_rate(flight):
+    from imucal.analysis.fuse_settings import ComplementaryFuse
+
+    tc = 0.38
+    k = tc / (tc + 1.0 / flight.rate_hz)
+    a = fuse(flight, ComplementaryFuse(time_constant_s=tc)).q
+    b = fuse(flight, ComplementaryFuse(gain=k)).q
+    assert np.allclose(a, b, atol=1e-12)
+
+
+def test_fuse_json_bias_over_time_and_sweep_time_constants(flight_session):
+    obj = json.loads(run_cli("fuse", flight_session, "--method", "quaternion", "--json").stdout)
+    gb = obj["gyro_bias"]
+    assert gb["units"] == "rad/s" and len(gb["t_s"]) == len(gb["estimate"]) == len(gb["sigma"])
+    assert gb["final"] == obj["gyro_bias_estimate"] and all(s > 0 for s in gb["final_sigma"])
+    comp = json.loads(run_cli("fuse", flight_session, "--time-constant", "0.38",
+                              "--json").stdout)
+    rate = comp["rate_hz"]
+    assert comp["parameters"]["effective_gain"] == pytest.approx(0.38 / (0.38 + 1 / rate))
+    sw = json.loads(run_cli("sweep", flight_session, "--method", "quaternion", "--json").stdout)
+    assert {"method", "gains", "inclination_rmse_deg", "best_gain"} <= set(sw)
+    assert sw["best_gain"] in sw["gains"] and any(sw["refined"])
+    assert sw["best_time_constant_s"] == sw["best_gain"]  # τ is its own time constant
+    human = run_cli("sweep", flight_session, "--gains", "0.9,0.95,0.98", "--refine")
+    assert "best: K = " in human.stdout and "T = " in human.stdout

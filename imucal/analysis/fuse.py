@@ -28,8 +28,8 @@ from imucal.analysis.fuse_settings import (
     DEFAULT_FUSE,
     FUSE_TYPES,
     METHOD_DEFAULTS,
-    SWEEP_GRIDS,
     SWEEP_PARAMETERS,
+    SWEEP_TIME_CONSTANTS_S,
     AccelFuse,
     CompensationFuse,
     ComplementaryFuse,
@@ -37,6 +37,7 @@ from imucal.analysis.fuse_settings import (
     GyroFuse,
     QuaternionFuse,
     VqfFuse,
+    gain_for_time_constant,
 )
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
@@ -100,7 +101,10 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
         return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes)
     if isinstance(s, ComplementaryFuse):
         b = _bias0(data, s.initial_bias, notes)
-        return FuseResult("complementary", complementary(g - b, a, t, s.gain), None, notes)
+        k = s.gain_at(fs)
+        if s.time_constant_s is not None:
+            notes.append(f"T = {s.time_constant_s:g} s is K = {k:.6g} at {fs:g} Hz")
+        return FuseResult("complementary", complementary(g - b, a, t, k), None, notes)
     if isinstance(s, CompensationFuse):
         b = _bias0(data, s.initial_bias, notes)
         f = compensation if s.form == "vector" else compensation_euler
@@ -257,18 +261,45 @@ class SweepResult:
     method: str
     parameter: str
     values: np.ndarray
+    """Every value scored (grid and refinement), ascending."""
     scores: np.ndarray
     score_kind: str
     """"inclination_rmse_deg" (against truth) or "reference_free_deg"."""
     best: float
     equivalent_time_constant_s: np.ndarray | None
+    """complementary: T = K·dt/(1 − K) of every value, s."""
+    time_constants_s: np.ndarray | None = None
+    """The time constant of every value (complementary T, compensation T, quaternion τ), s."""
+    best_score: float = float("nan")
+    best_time_constant_s: float = float("nan")
+    refined: np.ndarray | None = None
+    """True for the values the refinement added."""
+
+
+def _param_of_time_constant(method: str, tc: float, dt: float) -> float:
+    return gain_for_time_constant(tc, dt) if method == "complementary" else tc
+
+
+def _time_constant_of_param(method: str, v: float, dt: float) -> float:
+    return equivalent_time_constant(v, dt) if method == "complementary" else v
+
+
+def _refine(score, lo_s: float, hi_s: float, xatol_log: float = 0.005) -> None:
+    """Brent's bounded minimisation of ``score`` (a function of the time constant, s) over
+    log T in [lo_s, hi_s]; the points go into score's memo."""
+    from scipy.optimize import minimize_scalar
+
+    minimize_scalar(lambda u: score(math.exp(u)), bounds=(math.log(lo_s), math.log(hi_s)),
+                    method="bounded", options={"xatol": xatol_log})
 
 
 def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndarray | None,
-          base: FuseSettings | None = None) -> SweepResult:
-    """Score every value of the method's parameter: complementary gain K, compensation time
-    constant T, quaternion τ (``values`` None: the method's :data:`SWEEP_GRIDS`). ``base``: the
-    method's other settings."""
+          base: FuseSettings | None = None, refine: bool | None = None) -> SweepResult:
+    """Score the method's parameter: complementary gain K, compensation time constant T,
+    quaternion τ. ``values`` None: a log grid of the time constant
+    (:data:`SWEEP_TIME_CONSTANTS_S`) refined around its minimum by Brent's method in log T,
+    to 0.5 % of T, where the score is flat to far better than 1 % (``refine`` defaults to
+    True then, to False for given values). ``base``: the method's other settings."""
     if method not in SWEEP_PARAMETERS:
         raise ImucalError("sweep works for complementary (gains), compensation (time "
                           "constants) and quaternion (tau)")
@@ -276,8 +307,15 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
     base = base if base is not None else METHOD_DEFAULTS[method]
     if base.method != method:
         raise ImucalError(f"sweep {method}: the base settings are {base.method}'s")
-    values = parse_range(SWEEP_GRIDS[method]) if values is None else values
-    scores = []
+    if isinstance(base, ComplementaryFuse) and base.time_constant_s is not None:
+        base = replace(base, time_constant_s=None)
+    dt = 1.0 / data.rate_hz
+    if values is None:
+        lo, hi, n = SWEEP_TIME_CONSTANTS_S[method]
+        values = np.array([_param_of_time_constant(method, tc, dt)
+                           for tc in np.geomspace(lo, hi, n)])
+        refine = True if refine is None else refine
+    values = np.asarray(values, float)
     if q_true is None:
         if method != "complementary":
             raise ImucalError("without ground truth (--reference, or a simulated session) only "
@@ -286,18 +324,40 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
         if scored.sum() < data.rate_hz:
             raise ImucalError("too few quasi-static intervals after motion for the "
                               "reference-free score; give --reference")
-        for v in values:
-            scores.append(reference_free_score(data, float(v), held, scored))
+
+        def evaluate(v: float) -> float:
+            return reference_free_score(data, v, held, scored)
         kind = "reference_free_deg"
     else:
-        for v in values:
-            s = replace(base, **{field_name: float(v)})
-            scores.append(inclination_rmse_deg(fuse(data, s).q, q_true))
+        def evaluate(v: float) -> float:
+            r = inclination_rmse_deg(fuse(data, replace(base, **{field_name: v})).q, q_true)
+            return float("nan") if r is None else r
         kind = "inclination_rmse_deg"
-    score_arr = np.array([np.nan if x is None else x for x in scores], float)
-    best = float(values[int(np.nanargmin(score_arr))])
-    etc = None
-    if method == "complementary":
-        dt = 1.0 / data.rate_hz
-        etc = np.array([equivalent_time_constant(k, dt) for k in values])
-    return SweepResult(method, param, np.asarray(values, float), score_arr, kind, best, etc)
+    memo: dict[float, float] = {}
+    for v in values:
+        memo[float(v)] = evaluate(float(v))
+    grid = set(memo)
+    scores = np.array([memo[float(v)] for v in values])
+    if refine and np.isfinite(scores).any():
+        tcs = np.array([_time_constant_of_param(method, v, dt) for v in values])
+        order = np.argsort(tcs)
+        i = int(np.nanargmin(scores[order]))
+        finite = [j for j in order if math.isfinite(tcs[j]) and tcs[j] > 0]
+        if len(finite) >= 2:
+            k = finite.index(order[i]) if order[i] in finite else len(finite) - 1
+            lo_tc, hi_tc = tcs[finite[max(k - 1, 0)]], tcs[finite[min(k + 1, len(finite) - 1)]]
+
+            def score_tc(tc: float) -> float:
+                v = _param_of_time_constant(method, tc, dt)
+                if v not in memo:
+                    memo[v] = evaluate(v)
+                return memo[v] if math.isfinite(memo[v]) else 1e9
+            _refine(score_tc, lo_tc, hi_tc)
+    vals = np.array(sorted(memo))
+    score_arr = np.array([memo[v] for v in vals])
+    i = int(np.nanargmin(score_arr))
+    tcs = np.array([_time_constant_of_param(method, v, dt) for v in vals])
+    etc = tcs if method == "complementary" else None
+    return SweepResult(method, param, vals, score_arr, kind, float(vals[i]), etc, tcs,
+                       float(score_arr[i]), float(tcs[i]),
+                       np.array([v not in grid for v in vals]))

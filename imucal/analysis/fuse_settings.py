@@ -48,10 +48,27 @@ class ComplementaryFuse:
     """K in angle = K·(angle + ω·dt) + (1 − K)·angle_acc (dimensionless, 0..1)."""
     initial_bias: bool = True
     """As :attr:`GyroFuse.initial_bias`."""
+    time_constant_s: float | None = None
+    """T, s: when given, the gain is K = T/(T + dt) at the recording's rate (so a value
+    transfers between sample rates) and ``gain`` is not used."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.gain <= 1.0:
             raise ImucalError("--gain must be within 0..1 (0: accelerometer only, 1: gyro only)")
+        if self.time_constant_s is not None and not self.time_constant_s > 0:
+            raise ImucalError("--time-constant must be positive (seconds)")
+
+    def gain_at(self, rate_hz: float) -> float:
+        """K at ``rate_hz``: from the time constant when one is given."""
+        if self.time_constant_s is None:
+            return self.gain
+        return gain_for_time_constant(self.time_constant_s, 1.0 / rate_hz)
+
+
+def gain_for_time_constant(time_constant_s: float, dt_s: float) -> float:
+    """K = T/(T + dt): the complementary gain with time constant T (the inverse of
+    T = K·dt/(1 − K))."""
+    return time_constant_s / (time_constant_s + dt_s)
 
 
 @dataclass(frozen=True)
@@ -151,4 +168,12 @@ SWEEP_GRIDS: dict[str, str] = {
     "compensation": "0.5,1,2,3,5,8,13",
     "quaternion": "0.5,1,2,3,4,6,10",
 }
-"""The default values each sweepable method is tried at (:func:`parse_range` text)."""
+"""Explicit grids, in the parameter itself (:func:`parse_range` text)."""
+SWEEP_TIME_CONSTANTS_S: dict[str, tuple[float, float, int]] = {
+    "complementary": (0.01, 100.0, 17),
+    "compensation": (0.1, 100.0, 13),
+    "quaternion": (0.1, 30.0, 11),
+}
+"""The default sweep: (first, last, points) of a log grid of the method's time constant (the
+complementary filter's T = K·dt/(1 − K), the compensation T, the quaternion τ), refined
+around its minimum."""

@@ -10,7 +10,6 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from imucal.analysis.fuse_settings import SWEEP_GRIDS
 from imucal.commands.common import (
     AccelRange,
     AccelUnit,
@@ -43,7 +42,10 @@ def fuse_cmd(
     gain: Annotated[float, typer.Option(help="complementary: K in angle = K·(angle + ω·dt) + "
                                         "(1 − K)·angle_acc.")] = 0.95,
     order: Annotated[int, typer.Option(help="compensation: order of F(p), 1 or 3.")] = 3,
-    time_constant: Annotated[float, typer.Option(help="compensation: T of F(p), s.")] = 5.0,
+    time_constant: Annotated[float | None, typer.Option(
+        help="compensation: T of F(p), s (default 5). complementary: T instead of --gain, "
+        "K = T/(T + dt) at the recording's rate (the thesis' K = 0.95 at 20 ms is T ≈ 0.38 s).",
+        show_default=False)] = None,
     form: Annotated[str, typer.Option(help="compensation: vector (valid at any attitude) or "
                                       "euler (the thesis' roll/pitch form).")] = "vector",
     tau: Annotated[float, typer.Option(help="quaternion, smoother: accelerometer low-pass time "
@@ -73,13 +75,14 @@ def fuse_cmd(
         inclination_rmse_deg,
         inflight_drift,
     )
-    from imucal.analysis.fuse_settings import fuse_settings
+    from imucal.analysis.fuse_settings import ComplementaryFuse, fuse_settings
     from imucal.io.attitude_csv import write_attitude_csv
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"-o": output}, [session, reference, calibration])
-    settings = fuse_settings(method, gain=gain, order=order, time_constant_s=time_constant,
-                             form=form, tau_s=tau, kinematics=kinematics)
+    options = {"time_constant_s": time_constant} if time_constant is not None else {}
+    settings = fuse_settings(method, gain=gain, order=order, form=form, tau_s=tau,
+                             kinematics=kinematics, **options)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
     result = fuse(data, settings)
     q_true = load_reference(data, reference)
@@ -95,12 +98,15 @@ def fuse_cmd(
         "duration_s": data.duration_s,
         "rate_hz": data.rate_hz,
         "parameters": {"gain": gain, "order": order, "time_constant": time_constant,
+                       "effective_gain": settings.gain_at(data.rate_hz)
+                       if isinstance(settings, ComplementaryFuse) else None,
                        "form": form, "tau": tau, "kinematics": kinematics},
         "inclination_rmse_deg": rmse,
         "final_attitude_deg": {"roll": float(roll[-1]), "pitch": float(pitch[-1]),
                                "yaw": float(yaw[-1])},
         "gyro_bias_estimate": None if result.bias is None else
         np.asarray(result.bias)[-1].tolist(),
+        "gyro_bias": _bias_json(data.t, result.bias, result.bias_sigma),
         "inflight_drift": {"t_s": td.tolist(), "drift": dr.tolist(),
                            "mean": dr.mean(axis=0).tolist()},
         "yaw_note": YAW_NOTE,
@@ -114,6 +120,11 @@ def fuse_cmd(
     console.print(f"{data.name}: {method}, {data.n:,} samples over {data.duration_s:.1f} s")
     if rmse is not None:
         console.print(f"  inclination RMSE against ground truth: [bold]{rmse:.3f}°[/]")
+    if result.bias is not None:
+        b = np.degrees(np.atleast_2d(result.bias)[-1])
+        sig = "" if result.bias_sigma is None else \
+            f" ± {np.round(np.degrees(result.bias_sigma[-1]), 4).tolist()} (1σ)"
+        console.print(f"  gyro bias estimate at the end: {np.round(b, 4).tolist()}{sig} deg/s")
     console.print(f"  in-flight gyro drift (mean): "
                   f"{np.round(np.degrees(dr.mean(axis=0)), 4).tolist()} deg/s")
     warn(YAW_NOTE)
@@ -121,16 +132,36 @@ def fuse_cmd(
         console.print(f"[green]wrote[/] {output}")
 
 
+def _bias_json(t: np.ndarray, bias, sigma, max_points: int = 200) -> dict | None:
+    """The bias estimate and its σ over time, decimated to ≤ ``max_points``, SI units."""
+    if bias is None or np.ndim(bias) != 2:
+        return None
+    k = max(1, int(math.ceil(len(t) / max_points)))
+    idx = np.unique(np.append(np.arange(0, len(t), k), len(t) - 1))
+    return {"units": "rad/s", "t_s": t[idx].tolist(), "estimate": np.asarray(bias)[idx].tolist(),
+            "sigma": None if sigma is None else np.asarray(sigma)[idx].tolist(),
+            "final": np.asarray(bias)[-1].tolist(),
+            "final_sigma": None if sigma is None else np.asarray(sigma)[-1].tolist()}
+
+
 def sweep_cmd(
     session: InputPath,
-    method: Annotated[str, typer.Option(help="complementary (sweeps --gains), compensation "
-                                        "(--time-constants) or quaternion (--taus).")]
-    = "complementary",
-    gains: Annotated[str, typer.Option(help="complementary gains K: start:stop:step or a "
-                                       "comma list.")] = SWEEP_GRIDS["complementary"],
-    time_constants: Annotated[str, typer.Option(help="compensation T values, s.")]
-    = SWEEP_GRIDS["compensation"],
-    taus: Annotated[str, typer.Option(help="quaternion τ values, s.")] = SWEEP_GRIDS["quaternion"],
+    method: Annotated[str, typer.Option(help="complementary (gain K), compensation (T) or "
+                                        "quaternion (τ).")] = "complementary",
+    gains: Annotated[str | None, typer.Option(
+        help="complementary gains K to try instead of the default: start:stop:step or a comma "
+        "list (default: a log grid of T = K·dt/(1 − K), 0.01…100 s, refined around the "
+        "minimum).", show_default=False)] = None,
+    time_constants: Annotated[str | None, typer.Option(
+        help="compensation T values, s (default: a log grid 0.1…100 s, refined).",
+        show_default=False)] = None,
+    taus: Annotated[str | None, typer.Option(
+        help="quaternion τ values, s (default: a log grid 0.1…30 s, refined).",
+        show_default=False)] = None,
+    refine: Annotated[bool | None, typer.Option(
+        "--refine/--no-refine", help="Refine around the grid's minimum (Brent's method in log "
+        "T); default: on for the default grid, off for given values.",
+        show_default=False)] = None,
     order: Annotated[int, typer.Option(help="compensation: order of F(p).")] = 3,
     reference: Reference = None,
     calibration: CalibrationPath = None,
@@ -140,8 +171,9 @@ def sweep_cmd(
     accel_range: AccelRange = 2,
     gyro_range: GyroRange = 250,
 ) -> None:
-    """Try a filter's gain over a range and report the inclination RMSE of each value and the
-    best one (with the complementary gain's equivalent time constant T = K·dt/(1 − K)).
+    """Find a filter's best gain: the inclination RMSE over a grid of the filter's time
+    constant (log-spaced, so a result transfers between sample rates), then refined around
+    the minimum; prints the complementary gain both as K and as T = K·dt/(1 − K).
 
     Without ground truth the complementary gain gets a reference-free score: the
     accelerometer is held out in quasi-static intervals and the estimate there is compared
@@ -150,17 +182,21 @@ def sweep_cmd(
     from imucal.analysis.fuse_settings import CompensationFuse
 
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
-    values = parse_range({"complementary": gains, "compensation": time_constants,
-                          "quaternion": taus}.get(method, gains))
+    text = {"complementary": gains, "compensation": time_constants, "quaternion": taus}.get(
+        method, gains)
+    values = None if text is None else parse_range(text)
     q_true = load_reference(data, reference)
     res = sweep(data, method, values, q_true,
-                CompensationFuse(order=order) if method == "compensation" else None)
+                CompensationFuse(order=order) if method == "compensation" else None, refine)
+    finite = [None if not math.isfinite(v) else v for v in res.time_constants_s]
     obj = {"method": method, "gains": res.values.tolist(),
            "inclination_rmse_deg": res.scores.tolist(), "best_gain": res.best,
-           "parameter": res.parameter, "score": res.score_kind}
+           "parameter": res.parameter, "score": res.score_kind,
+           "time_constants_s": finite, "best_time_constant_s": res.best_time_constant_s
+           if math.isfinite(res.best_time_constant_s) else None,
+           "best_score_deg": res.best_score, "refined": res.refined.tolist()}
     if res.equivalent_time_constant_s is not None:
-        obj["equivalent_time_constant_s"] = [None if not math.isfinite(v) else v
-                                             for v in res.equivalent_time_constant_s]
+        obj["equivalent_time_constant_s"] = finite
     if json_out:
         print_json(obj)
         return
@@ -171,14 +207,20 @@ def sweep_cmd(
         t.add_column("T = K·dt/(1−K), s", justify="right")
     t.add_column("inclination RMSE, deg" if q_true is not None else "score, deg", justify="right")
     for i, v in enumerate(res.values):
-        row = [f"{v:g}"]
+        row = [f"{v:.6g}"]
         if res.equivalent_time_constant_s is not None:
             e = res.equivalent_time_constant_s[i]
-            row.append("∞" if not math.isfinite(e) else f"{e:.3g}")
-        mark = " ◀ best" if v == res.best else ""
+            row.append("∞" if not math.isfinite(e) else f"{e:.4g}")
+        mark = " ◀ best" if v == res.best else (" (refined)" if res.refined[i] else "")
         row.append(f"{res.scores[i]:.3f}{mark}")
         t.add_row(*row)
     console.print(t)
+    if method == "complementary":
+        console.print(f"best: K = {res.best:.6g} (T = {res.best_time_constant_s:.4g} s at "
+                      f"{data.rate_hz:g} Hz), {res.best_score:.3f}°; use --time-constant "
+                      f"{res.best_time_constant_s:.3g} to keep it at another rate")
+    else:
+        console.print(f"best: {res.parameter} = {res.best:.4g} s, {res.best_score:.3f}°")
 
 
 def register(app) -> None:

@@ -212,7 +212,8 @@ def demo_cmd(
     console.print(f"  noise: gyro density {max(v for v in g if v is not None):.2e} rad/s/√Hz "
                   f"(Kalibr file {output / 'imu.yaml'})")
     console.print(f"  attitude: complementary K=0.95 {rm_comp:.2f}°, smoother {rm_best:.2f}° "
-                  f"inclination RMSE; best gain in the sweep {sw.best:g}")
+                  f"inclination RMSE; best gain in the sweep K = {sw.best:.4f} (T = "
+                  f"{sw.best_time_constant_s:.2f} s, {sw.best_score:.2f}°)")
     console.print(f"  files: {html_path}, {csv_path}, {summary}, sessions "
                   f"{', '.join(str(p) for p in paths.values())}")
 

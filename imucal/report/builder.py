@@ -166,7 +166,15 @@ def sweep_section(report: Report, res, prefix: str = "") -> None:
     s = report.add(Section(f"{prefix}sweep", f"Gain sweep ({res.method})"))
     ylabel = "inclination RMSE, deg" if res.score_kind == "inclination_rmse_deg" else \
         "reference-free score, deg"
-    s.plot(plots.sweep_curve(res.values, res.scores, res.best, res.parameter, ylabel))
+    tcs = getattr(res, "time_constants_s", None)
+    if tcs is not None:  # the time constant on a log axis (the complementary K = T/(T + dt))
+        name = "T" if res.method != "quaternion" else "τ"
+        label = f"best {name} = {res.best_time_constant_s:.3g} s" + (
+            f" (K = {res.best:.5g})" if res.method == "complementary" else "")
+        s.plot(plots.sweep_curve(tcs, res.scores, res.best, f"{name}, s (log)", ylabel,
+                                 log_x=True, best_label=label))
+    else:
+        s.plot(plots.sweep_curve(res.values, res.scores, res.best, res.parameter, ylabel))
     rows = []
     for i, v in enumerate(res.values):
         row = [f"{v:g}", f"{res.scores[i]:.3f}"]
@@ -177,7 +185,11 @@ def sweep_section(report: Report, res, prefix: str = "") -> None:
     header = [res.parameter, ylabel] + (["T = K·dt/(1−K), s"]
                                         if res.equivalent_time_constant_s is not None else [])
     s.table(header, rows)
-    s.text(f"Best {res.parameter}: {res.best:g}.")
+    if res.method == "complementary" and tcs is not None:
+        s.text(f"Best gain K = {res.best:.5g}, T = K·dt/(1 − K) = {res.best_time_constant_s:.3g} s "
+               f"({res.best_score:.3f}°).")
+    else:
+        s.text(f"Best {res.parameter}: {res.best:.4g}.")
 
 
 def try_calibrate(data, settings=None):

@@ -143,12 +143,18 @@ def attitude(t, euler_deg, ref_deg=None, err_deg=None, label="estimate") -> str:
     return to_svg(fig)
 
 
-def sweep_curve(values, scores, best, xlabel: str, ylabel: str) -> str:
+def sweep_curve(values, scores, best, xlabel: str, ylabel: str, log_x: bool = False,
+                best_label: str | None = None) -> str:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.2, 3.4))
-    ax.plot(values, scores, "o-", ms=3)
+    values = np.asarray(values, float)
+    ok = np.isfinite(values) & (values > 0) if log_x else np.isfinite(values)
+    ax.plot(values[ok], np.asarray(scores)[ok], "o-", ms=3)
     i = int(np.nanargmin(scores))
-    ax.plot([values[i]], [scores[i]], "*", ms=14, color="#d62728", label=f"best {best:g}")
+    ax.plot([values[i]], [scores[i]], "*", ms=14, color="#d62728",
+            label=best_label or f"best {best:g}")
+    if log_x:
+        ax.set_xscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
