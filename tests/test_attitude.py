@@ -334,3 +334,18 @@ def test_fuse_json_bias_over_time_and_sweep_time_constants(flight_session):
     assert sw["best_time_constant_s"] == sw["best_gain"]  # τ is its own time constant
     human = run_cli("sweep", flight_session, "--gains", "0.9,0.95,0.98", "--refine")
     assert "best: K = " in human.stdout and "T = " in human.stdout
+
+
+def test_scalar_quaternion_kernels_equal_the_array_api():
+    from imucal.algo.quaternion_kernels import q_exp, q_mul, q_rotate
+
+    rng = np.random.default_rng(5)
+    a = quat.normalize(rng.normal(size=(50, 4)))
+    b = quat.normalize(rng.normal(size=(50, 4)))
+    v = rng.normal(size=(50, 3))
+    r = np.vstack([rng.normal(size=(45, 3)), 1e-14 * rng.normal(size=(5, 3))])
+    assert np.allclose([q_mul(*x, *y) for x, y in zip(a, b, strict=True)], quat.multiply(a, b),
+                       rtol=0, atol=1e-15)
+    assert np.allclose([q_rotate(*x, *y) for x, y in zip(a, v, strict=True)], quat.rotate(a, v),
+                       rtol=0, atol=1e-14)
+    assert np.allclose([q_exp(*x) for x in r], quat.from_rotvec(r), rtol=0, atol=1e-15)

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from imucal._numba import njit
+from imucal.algo.quaternion_kernels import q_exp, q_mul
 
 
 @njit(cache=True, nogil=True)
@@ -23,17 +24,8 @@ def _integrate(rates, t, starts, ends, out):
             wx = 0.5 * (rates[k, 0] + rates[k + 1, 0]) * dt
             wy = 0.5 * (rates[k, 1] + rates[k + 1, 1]) * dt
             wz = 0.5 * (rates[k, 2] + rates[k + 1, 2]) * dt
-            ang = math.sqrt(wx * wx + wy * wy + wz * wz)
-            if ang > 1e-12:
-                f = math.sin(0.5 * ang) / ang
-            else:
-                f = 0.5 - ang * ang / 48.0
-            dw, dx, dy, dz = math.cos(0.5 * ang), f * wx, f * wy, f * wz
-            nw = qw * dw - qx * dx - qy * dy - qz * dz
-            nx = qw * dx + qx * dw + qy * dz - qz * dy
-            ny = qw * dy - qx * dz + qy * dw + qz * dx
-            nz = qw * dz + qx * dy - qy * dx + qz * dw
-            qw, qx, qy, qz = nw, nx, ny, nz
+            dw, dx, dy, dz = q_exp(wx, wy, wz)
+            qw, qx, qy, qz = q_mul(qw, qx, qy, qz, dw, dx, dy, dz)
         n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         out[s, 0] = qw / n
         out[s, 1] = qx / n

@@ -10,7 +10,12 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from imucal import mpu6050
 from imucal.commands.common import (
+    ACCEL_RANGE,
+    ACCEL_UNIT,
+    GYRO_RANGE,
+    GYRO_UNIT,
     AccelRange,
     AccelUnit,
     GyroRange,
@@ -70,10 +75,10 @@ def calibrate_cmd(
         help="Also print the calibration for another tool: i2cdevlib (MPU-6050 offset "
         "registers and the setXAccelOffset(…) lines for an Arduino sketch).")] = None,
     json_out: JsonFlag = False,
-    accel_unit: AccelUnit = "mps2",
-    gyro_unit: GyroUnit = "rads",
-    accel_range: AccelRange = 2,
-    gyro_range: GyroRange = 250,
+    accel_unit: AccelUnit = ACCEL_UNIT,
+    gyro_unit: GyroUnit = GYRO_UNIT,
+    accel_range: AccelRange = ACCEL_RANGE,
+    gyro_range: GyroRange = GYRO_RANGE,
 ) -> None:
     """Calibrate the accelerometer (bias, scale, non-orthogonality) and the gyro (bias; scale
     and misalignment when the session has moves between poses).
@@ -118,7 +123,7 @@ def _pm(v: float, s: float | None, fmt: str) -> str:
 
 
 def _print_table(r, obj: dict) -> None:
-    g0 = 9.80665
+    g0 = mpu6050.G0
     t = Table(title=f"{r.source}: {r.method}-position calibration, {len(r.intervals)} poses "
               f"({r.interval_source}), g = {r.gravity:.5f} m/s²", title_justify="left")
     t.add_column("accelerometer")

@@ -11,8 +11,9 @@ import numpy as np
 import typer
 from rich.console import Console
 
-if TYPE_CHECKING:
-    from imucal.io.imu_data import ImuData
+from imucal.io.imu_csv import DEFAULT_CSV_UNITS
+from imucal.io.imu_csv import AccelUnit as AccelUnitName
+from imucal.io.imu_csv import GyroUnit as GyroUnitName
 
 if TYPE_CHECKING:
     from imucal.io.imu_data import ImuData
@@ -29,12 +30,12 @@ InputPath = Annotated[
     ),
 ]
 AccelUnit = Annotated[
-    str, typer.Option("--accel-unit", help="CSV accelerometer unit: mps2, g or counts.",
-                      rich_help_panel="CSV input")
+    AccelUnitName, typer.Option("--accel-unit", help="CSV accelerometer unit: m/s², g or counts.",
+                                rich_help_panel="CSV input")
 ]
 GyroUnit = Annotated[
-    str, typer.Option("--gyro-unit", help="CSV gyro unit: rads, dps or counts.",
-                      rich_help_panel="CSV input")
+    GyroUnitName, typer.Option("--gyro-unit", help="CSV gyro unit: rad/s, deg/s or counts.",
+                               rich_help_panel="CSV input")
 ]
 AccelRange = Annotated[
     int, typer.Option("--accel-range", help="Full-scale range (g) for --accel-unit counts: "
@@ -59,8 +60,15 @@ JsonFlag = Annotated[
 ]
 
 
-def load_input(path: Path, accel_unit: str = "mps2", gyro_unit: str = "rads",
-               accel_range: int = 2, gyro_range: int = 250,
+ACCEL_UNIT = AccelUnitName(DEFAULT_CSV_UNITS.accel_unit)
+GYRO_UNIT = GyroUnitName(DEFAULT_CSV_UNITS.gyro_unit)
+ACCEL_RANGE = DEFAULT_CSV_UNITS.accel_range
+GYRO_RANGE = DEFAULT_CSV_UNITS.gyro_range
+"""The CSV unit options' defaults (those of the library, :data:`DEFAULT_CSV_UNITS`)."""
+
+
+def load_input(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_UNIT,
+               accel_range: int = ACCEL_RANGE, gyro_range: int = GYRO_RANGE,
                calibration: Path | None = None) -> ImuData:
     """Load a session or contract CSV with the shared unit options (and calibration)."""
     from imucal.io.imu_csv import CsvUnits

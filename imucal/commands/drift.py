@@ -10,6 +10,10 @@ import typer
 from rich.table import Table
 
 from imucal.commands.common import (
+    ACCEL_RANGE,
+    ACCEL_UNIT,
+    GYRO_RANGE,
+    GYRO_UNIT,
     AccelRange,
     AccelUnit,
     CalibrationPath,
@@ -22,6 +26,7 @@ from imucal.commands.common import (
     print_json,
     warn,
 )
+from imucal.mpu6050 import G0
 
 
 def drift_cmd(
@@ -40,10 +45,10 @@ def drift_cmd(
         "--kalibr", help="Write Kalibr's imu.yaml (worst axis per sensor, update_rate).",
         show_default=False)] = None,
     json_out: JsonFlag = False,
-    accel_unit: AccelUnit = "mps2",
-    gyro_unit: GyroUnit = "rads",
-    accel_range: AccelRange = 2,
-    gyro_range: GyroRange = 250,
+    accel_unit: AccelUnit = ACCEL_UNIT,
+    gyro_unit: GyroUnit = GYRO_UNIT,
+    accel_range: AccelRange = ACCEL_RANGE,
+    gyro_range: GyroRange = GYRO_RANGE,
 ) -> None:
     """How much the gyro and accelerometer drift, and how noisy they are.
 
@@ -91,11 +96,11 @@ def _print(r) -> None:
                  ("noise density, deg/s/√Hz", "white", 180 / math.pi, "%.5f"),
                  ("bias instability, deg/h", "bias_instability", 180 / math.pi * 3600, "%.2f"),
                  ("random walk, deg/s²/√Hz", "random_walk", 180 / math.pi, "%.2e")],
-        "accel": [("mean (bias), mg", "mean", 1e3 / 9.80665, "%.2f"),
-                  ("clipped mean, mg", "clipped_mean", 1e3 / 9.80665, "%.2f"),
-                  ("drift trend, mg per h", "trend_per_hour", 1e3 / 9.80665, "%.3f"),
-                  ("noise density, µg/√Hz", "white", 1e6 / 9.80665, "%.1f"),
-                  ("bias instability, µg", "bias_instability", 1e6 / 9.80665, "%.1f"),
+        "accel": [("mean (bias), mg", "mean", 1e3 / G0, "%.2f"),
+                  ("clipped mean, mg", "clipped_mean", 1e3 / G0, "%.2f"),
+                  ("drift trend, mg per h", "trend_per_hour", 1e3 / G0, "%.3f"),
+                  ("noise density, µg/√Hz", "white", 1e6 / G0, "%.1f"),
+                  ("bias instability, µg", "bias_instability", 1e6 / G0, "%.1f"),
                   ("random walk, m/s³/√Hz", "random_walk", 1.0, "%.2e")],
     }
     for name in ("gyro", "accel"):

@@ -9,6 +9,10 @@ import numpy as np
 import typer
 
 from imucal.commands.common import (
+    ACCEL_RANGE,
+    ACCEL_UNIT,
+    GYRO_RANGE,
+    GYRO_UNIT,
     AccelRange,
     AccelUnit,
     CalibrationPath,
@@ -29,10 +33,10 @@ def export_cmd(
     reference: Annotated[Path | None, typer.Option(
         "--reference", help="Also write the ground truth (t, qw, qx, qy, qz) to this CSV; the "
         "session must hold truth (simulated sessions do).", show_default=False)] = None,
-    accel_unit: AccelUnit = "mps2",
-    gyro_unit: GyroUnit = "rads",
-    accel_range: AccelRange = 2,
-    gyro_range: GyroRange = 250,
+    accel_unit: AccelUnit = ACCEL_UNIT,
+    gyro_unit: GyroUnit = GYRO_UNIT,
+    accel_range: AccelRange = ACCEL_RANGE,
+    gyro_range: GyroRange = GYRO_RANGE,
     calibration: CalibrationPath = None,
 ) -> None:
     """Write a session's samples as a contract CSV in SI units.

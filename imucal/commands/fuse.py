@@ -11,6 +11,10 @@ import typer
 from rich.table import Table
 
 from imucal.commands.common import (
+    ACCEL_RANGE,
+    ACCEL_UNIT,
+    GYRO_RANGE,
+    GYRO_UNIT,
     AccelRange,
     AccelUnit,
     CalibrationPath,
@@ -58,10 +62,10 @@ def fuse_cmd(
     reference: Reference = None,
     calibration: CalibrationPath = None,
     json_out: JsonFlag = False,
-    accel_unit: AccelUnit = "mps2",
-    gyro_unit: GyroUnit = "rads",
-    accel_range: AccelRange = 2,
-    gyro_range: GyroRange = 250,
+    accel_unit: AccelUnit = ACCEL_UNIT,
+    gyro_unit: GyroUnit = GYRO_UNIT,
+    accel_range: AccelRange = ACCEL_RANGE,
+    gyro_range: GyroRange = GYRO_RANGE,
 ) -> None:
     """Reconstruct attitude (roll, pitch, yaw) from a recording.
 
@@ -166,10 +170,10 @@ def sweep_cmd(
     reference: Reference = None,
     calibration: CalibrationPath = None,
     json_out: JsonFlag = False,
-    accel_unit: AccelUnit = "mps2",
-    gyro_unit: GyroUnit = "rads",
-    accel_range: AccelRange = 2,
-    gyro_range: GyroRange = 250,
+    accel_unit: AccelUnit = ACCEL_UNIT,
+    gyro_unit: GyroUnit = GYRO_UNIT,
+    accel_range: AccelRange = ACCEL_RANGE,
+    gyro_range: GyroRange = GYRO_RANGE,
 ) -> None:
     """Find a filter's best gain: the inclination RMSE over a grid of the filter's time
     constant (log-spaced, so a result transfers between sample rates), then refined around

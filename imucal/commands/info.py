@@ -5,6 +5,10 @@ from __future__ import annotations
 from rich.table import Table
 
 from imucal.commands.common import (
+    ACCEL_RANGE,
+    ACCEL_UNIT,
+    GYRO_RANGE,
+    GYRO_UNIT,
     AccelRange,
     AccelUnit,
     GyroRange,
@@ -20,10 +24,10 @@ from imucal.commands.common import (
 def info_cmd(
     session: InputPath,
     json_out: JsonFlag = False,
-    accel_unit: AccelUnit = "mps2",
-    gyro_unit: GyroUnit = "rads",
-    accel_range: AccelRange = 2,
-    gyro_range: GyroRange = 250,
+    accel_unit: AccelUnit = ACCEL_UNIT,
+    gyro_unit: GyroUnit = GYRO_UNIT,
+    accel_range: AccelRange = ACCEL_RANGE,
+    gyro_range: GyroRange = GYRO_RANGE,
 ) -> None:
     """Summarise a session or CSV: samples, rate, gaps, configuration, truth, truncation.
 

@@ -9,6 +9,10 @@ from typing import Annotated
 import typer
 
 from imucal.commands.common import (
+    ACCEL_RANGE,
+    ACCEL_UNIT,
+    GYRO_RANGE,
+    GYRO_UNIT,
     AccelRange,
     AccelUnit,
     CalibrationPath,
@@ -37,10 +41,10 @@ def report_cmd(
     summary: Annotated[Path | None, typer.Option(
         "--summary", help="Also write the tables (calibration, noise, sweep) as CSV.",
         show_default=False)] = None,
-    accel_unit: AccelUnit = "mps2",
-    gyro_unit: GyroUnit = "rads",
-    accel_range: AccelRange = 2,
-    gyro_range: GyroRange = 250,
+    accel_unit: AccelUnit = ACCEL_UNIT,
+    gyro_unit: GyroUnit = GYRO_UNIT,
+    accel_range: AccelRange = ACCEL_RANGE,
+    gyro_range: GyroRange = GYRO_RANGE,
 ) -> None:
     """Write a report of a recording: HTML with plots, or a CSV table.
 

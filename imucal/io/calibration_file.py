@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imucal import mpu6050
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
@@ -68,7 +69,7 @@ def read_calibration(path: str | Path) -> Calibration:
         accel_matrix=_vec(d["accel"], "matrix", f"{path.name} accel", (3, 3)),
         gyro_bias=_vec(d["gyro"], "bias", f"{path.name} gyro", (3,)),
         gyro_matrix=_vec(d["gyro"], "matrix", f"{path.name} gyro", (3, 3)),
-        gravity=float(d.get("gravity", 9.80665)),
+        gravity=float(d.get("gravity", mpu6050.G0)),
     )
     for name, m in (("accel", cal.accel_matrix), ("gyro", cal.gyro_matrix)):
         if abs(np.linalg.det(m)) < 1e-6:

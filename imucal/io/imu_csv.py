@@ -4,23 +4,46 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from imucal import mpu6050
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 REQUIRED = ("t", "ax", "ay", "az", "gx", "gy", "gz")
-ACCEL_UNITS = ("mps2", "g", "counts")
-GYRO_UNITS = ("rads", "dps", "counts")
 
 
-@dataclass
+class AccelUnit(str, Enum):
+    """Accelerometer unit of a contract CSV (docs/conventions.md §3.1)."""
+
+    MPS2 = "mps2"
+    G = "g"
+    COUNTS = "counts"
+
+
+class GyroUnit(str, Enum):
+    """Gyro unit of a contract CSV (docs/conventions.md §3.1)."""
+
+    RADS = "rads"
+    DPS = "dps"
+    COUNTS = "counts"
+
+
+ACCEL_UNITS = tuple(u.value for u in AccelUnit)
+GYRO_UNITS = tuple(u.value for u in GyroUnit)
+
+
+@dataclass(frozen=True)
 class CsvUnits:
-    """How to read a contract CSV's values (docs/conventions.md §3)."""
+    """How to read a contract CSV's values (docs/conventions.md §3). Units are given by name
+    (``"g"``) or as :class:`AccelUnit` / :class:`GyroUnit`."""
 
     accel_unit: str = "mps2"
     gyro_unit: str = "rads"
@@ -28,6 +51,10 @@ class CsvUnits:
     """g; used with accel_unit 'counts'."""
     gyro_range: int = 250
     """deg/s; used with gyro_unit 'counts'."""
+
+    def __post_init__(self) -> None:  # enum members → their names, so that lookups are plain
+        object.__setattr__(self, "accel_unit", getattr(self.accel_unit, "value", self.accel_unit))
+        object.__setattr__(self, "gyro_unit", getattr(self.gyro_unit, "value", self.gyro_unit))
 
     def check(self) -> None:
         if self.accel_unit not in ACCEL_UNITS:
@@ -53,6 +80,8 @@ class CsvUnits:
 
 
 def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.DataFrame, dict]:
+    import pandas as pd
+
     if not path.exists():
         raise ImucalError(f"{path}: no such file")
     if path.stat().st_size == 0:
@@ -77,6 +106,8 @@ def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.Da
 
 
 def _numeric(df: pd.DataFrame, cols: dict, name: str, path: Path) -> np.ndarray:
+    import pandas as pd
+
     col = df[cols[name]]
     values = pd.to_numeric(col, errors="coerce").to_numpy(dtype=np.float64)
     bad = ~np.isfinite(values)
@@ -119,10 +150,14 @@ def gaps_from_time(t: np.ndarray) -> tuple[np.ndarray, float]:
     return gaps, rate
 
 
+DEFAULT_CSV_UNITS = CsvUnits()
+"""SI units: m/s² and rad/s (the ranges matter only for counts)."""
+
+
 def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     """Read a contract CSV (columns by name, any case and order) into SI units."""
     path = Path(path)
-    units = units or CsvUnits()
+    units = units or DEFAULT_CSV_UNITS
     units.check()
     df, cols = _read_table(path, REQUIRED, "IMU")
     t = _numeric(df, cols, "t", path)
@@ -167,12 +202,12 @@ def write_reference_csv(path: str | Path, t: np.ndarray, q: np.ndarray) -> None:
     _write(path, {"t": t, "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]})
 
 
-def _write(path, cols: dict[str, np.ndarray]) -> None:
-    df = pd.DataFrame(cols)
+def _write(path: str | Path, cols: dict[str, np.ndarray]) -> None:
+    import pandas as pd
+
     fmt = {c: "%.9g" for c in cols}
     fmt["t"] = "%.6f"
     out = pd.DataFrame({c: _fmt(v, fmt[c]) for c, v in cols.items()})
-    del df
     out.to_csv(path, index=False)
 
 

@@ -8,10 +8,9 @@ import warnings
 import numpy as np
 
 from imucal.algo import quaternion as quat
+from imucal.mpu6050 import G0
 from imucal.report import plots
 from imucal.report.html_report import Report, Section
-
-G0 = 9.80665
 
 
 def _f(v, fmt="%.4g"):

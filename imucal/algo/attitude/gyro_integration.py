@@ -16,6 +16,7 @@ import numpy as np
 
 from imucal._numba import njit
 from imucal.algo import quaternion as quat
+from imucal.algo.quaternion_kernels import q_exp, q_mul
 
 
 @njit(cache=True, nogil=True)
@@ -24,14 +25,8 @@ def _strapdown(gyr, t, q0, out):
     for k in range(gyr.shape[0]):
         if k > 0:
             dt = t[k] - t[k - 1]
-            rx, ry, rz = gyr[k, 0] * dt, gyr[k, 1] * dt, gyr[k, 2] * dt
-            ang = math.sqrt(rx * rx + ry * ry + rz * rz)
-            s = math.sin(0.5 * ang) / ang if ang > 1e-12 else 0.5 - ang * ang / 48.0
-            dw, dx, dy, dz = math.cos(0.5 * ang), s * rx, s * ry, s * rz
-            nw = qw * dw - qx * dx - qy * dy - qz * dz
-            nx = qw * dx + qx * dw + qy * dz - qz * dy
-            ny = qw * dy - qx * dz + qy * dw + qz * dx
-            nz = qw * dz + qx * dy - qy * dx + qz * dw
+            dw, dx, dy, dz = q_exp(gyr[k, 0] * dt, gyr[k, 1] * dt, gyr[k, 2] * dt)
+            nw, nx, ny, nz = q_mul(qw, qx, qy, qz, dw, dx, dy, dz)
             n = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
             qw, qx, qy, qz = nw / n, nx / n, ny / n, nz / n
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = qw, qx, qy, qz

@@ -8,28 +8,9 @@ import math
 import numpy as np
 
 from imucal._numba import njit
-
-
-@njit(cache=True, nogil=True)
-def _rot(qw, qx, qy, qz, vx, vy, vz):
-    tx = 2.0 * (qy * vz - qz * vy)
-    ty = 2.0 * (qz * vx - qx * vz)
-    tz = 2.0 * (qx * vy - qy * vx)
-    return (vx + qw * tx + qy * tz - qz * ty, vy + qw * ty + qz * tx - qx * tz,
-            vz + qw * tz + qx * ty - qy * tx)
-
-
-@njit(cache=True, nogil=True)
-def _mul(aw, ax, ay, az, bw, bx, by, bz):
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
-@njit(cache=True, nogil=True)
-def _exp(rx, ry, rz):
-    ang = math.sqrt(rx * rx + ry * ry + rz * rz)
-    s = math.sin(0.5 * ang) / ang if ang > 1e-12 else 0.5 - ang * ang / 48.0
-    return math.cos(0.5 * ang), s * rx, s * ry, s * rz
+from imucal.algo.quaternion_kernels import q_exp as _exp
+from imucal.algo.quaternion_kernels import q_mul as _mul
+from imucal.algo.quaternion_kernels import q_rotate as _rot
 
 
 @njit(cache=True, nogil=True)
