@@ -185,3 +185,110 @@ def test_drift_cli_contract(tmp_path, gappy_session):
     assert "noise density" in human and "bias instability" in human
     assert_one_line_error(run_cli("drift", gappy_session, "--basic", "mode", check=False),
                           "--basic")
+
+
+def _white_rw(rng, n, rate, white, walk):
+    """White rate noise (units/√Hz) plus a random walk (units/s/√Hz), n×3, straight from the
+    simulator's noise models (no session: the same processes, much faster)."""
+    from imucal.sim.sensor_model import random_walk_steps, white_sigma
+
+    y = rng.standard_normal((n, 3)) * white_sigma(white, rate)
+    return y + np.cumsum(random_walk_steps(rng, walk, n, 1.0 / rate), axis=0)
+
+
+def _flicker(rng, n, rate, b):
+    """Flicker (bias-instability) noise with IEEE 952's one-sided PSD B²/(2πf), n×3."""
+    f = np.fft.rfftfreq(n, 1 / rate)
+    psd = np.zeros_like(f)
+    psd[1:] = b**2 / (2 * math.pi * f[1:])
+    amp = np.sqrt(psd * rate / n / 2) * n
+    spec = (rng.standard_normal((f.size, 3)) + 1j * rng.standard_normal((f.size, 3)))
+    return np.fft.irfft(spec * amp[:, None], n, axis=0)
+
+
+def _fits(y, rate):
+    from imucal.algo.noise_model import NoiseFitSettings
+
+    r = allan.oadev([y], rate, allan.tau_grid(len(y), rate, "log", 10))
+    s = NoiseFitSettings(tau_trust_s=len(y) / rate / 10)
+    return [fit_noise(r.tau, r.adev[:, c], r.edf[:, c], s) for c in range(3)]
+
+
+def test_random_walk_reported_on_one_hour():
+    """Issue 12's case: 1 h at 100 Hz, white 1.5e-3 rad/s/√Hz, random walk 4e-5 rad/s²/√Hz —
+    the +½ slope is plain from τ ≈ 100 s, so K is reported on every axis (never null)."""
+    n_true, k_true, rate = 1.5e-3, 4e-5, 100.0
+    for seed in range(3):
+        fits = _fits(_white_rw(np.random.default_rng(seed), 360_000, rate, n_true, k_true), rate)
+        for f in fits:
+            n, k = f.terms["white"], f.terms["random_walk"]
+            assert abs(n.value / n_true - 1) < 0.05, (seed, n.value / n_true)
+            assert k.value is not None, (seed, f.chosen, k.note)
+            assert abs(k.value / k_true - 1) < 0.25, (seed, k.value / k_true)
+            assert k.ci[0] < k.value < k.ci[1] and n.ci[0] < n.value < n.ci[1]
+            assert f.terms["bias_instability"].value is None  # none simulated, none invented
+            assert f.chosen[:2] == ("white", "random_walk") or "white" in f.chosen
+
+
+def test_three_terms_with_bias_instability():
+    """3 h of white noise + a flicker floor + a random walk: all three terms, each close."""
+    n_true, b_true, k_true, rate = 1.5e-3, 7.5e-4, 1e-4, 100.0
+    rng = np.random.default_rng(0)
+    n = 3 * 360_000
+    y = _white_rw(rng, n, rate, n_true, k_true) + _flicker(rng, n, rate, b_true)
+    for f in _fits(y, rate):
+        assert abs(f.terms["white"].value / n_true - 1) < 0.05
+        assert abs(f.terms["random_walk"].value / k_true - 1) < 0.25, f.terms["random_walk"]
+        b = f.terms["bias_instability"]
+        assert b.value is not None and abs(b.value / b_true - 1) < 0.25, b
+
+
+def test_band_limited_white_noise_is_not_a_bias_instability(tmp_path):
+    """The DLPF makes ADEV·√τ creep up towards N for many τ beyond 1/bandwidth; without the
+    band-limit nuisance term that deficit is taken for a flat (bias-instability) term."""
+    from imucal.algo.noise_model import NoiseFitSettings
+
+    path = tmp_path / "fast.mcap"
+    simulate(SimSettings(scenario="static", seed=2, duration_s=900.0, rate_hz=1000.0,
+                         noise=NoiseSettings(accel_random_walk=0.0, gyro_random_walk=0.0))
+             ).write(path)
+    d = load_imu(path)
+    eff = d.truth_params["noise_effective"]
+    r = allan.oadev([d.gyro], d.rate_hz, allan.tau_grid(d.n, d.rate_hz, "log", 10))
+    for c in range(3):
+        f = fit_noise(r.tau, r.adev[:, c], r.edf[:, c], NoiseFitSettings(tau_min_s=1 / 42.0))
+        assert f.terms["bias_instability"].value is None, f.chosen
+        assert abs(f.terms["white"].value / eff["gyro_noise_density"] - 1) < 0.02
+
+
+def test_nnls_equals_bounded_least_squares_reference():
+    from imucal.algo import noise_model as nm
+
+    y = _white_rw(np.random.default_rng(4), 200_000, 100.0, 1.5e-3, 4e-5)
+    r = allan.oadev([y], 100.0, allan.tau_grid(len(y), 100.0, "log", 10))
+    design = nm._design(r.tau)[:, [1, 2, 3]]
+    var = r.adev[:, 0] ** 2
+    fast, _, _ = nm.nnls_irls(design, var, r.edf[:, 0])
+    slow = nm.nnls_irls_reference(design, var, r.edf[:, 0])
+    big = fast > 1e-3 * fast.max()
+    assert np.allclose(fast[big], slow[big], rtol=1e-4), (fast, slow)
+
+
+def test_kalibr_file_never_holds_null(tmp_path, gappy_session):
+    """60 s cannot show a random walk: the file holds an upper bound, says so, and the bound is
+    not below the simulated truth."""
+    yaml = tmp_path / "imu.yaml"
+    out = json.loads(run_cli("drift", gappy_session, "--json", "--kalibr", yaml).stdout)
+    text = yaml.read_text()
+    assert "null" not in text
+    values = {k.strip(): float(v.split("#")[0]) for k, v in
+              (line.split(":", 1) for line in text.splitlines()
+               if line and not line.startswith("#") and ":" in line and "rostopic" not in line)}
+    truth = NoiseSettings()
+    assert values["gyroscope_random_walk"] >= truth.gyro_random_walk
+    assert values["accelerometer_random_walk"] >= truth.accel_random_walk
+    if None in out["gyro"]["random_walk"]:
+        assert "upper bound" in text
+        terms = out["gyro"]["noise_terms"][out["gyro"]["random_walk"].index(None)]["terms"]
+        assert terms["random_walk"]["upper_bound"] > 0 and "upper bound" in \
+            terms["random_walk"]["note"]

@@ -11,7 +11,7 @@ import numpy as np
 from imucal import mpu6050
 from imucal.algo import allan
 from imucal.algo.clipped_stats import BASIC_VALUES, DEFAULT_CLIP, ClipSettings, clipped_window_means
-from imucal.algo.noise_model import NoiseFit, fit_noise
+from imucal.algo.noise_model import NoiseFit, NoiseFitSettings, fit_noise
 from imucal.algo.static_intervals import variance_norm
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
@@ -88,15 +88,28 @@ class DriftResult:
     source: str
 
     def kalibr(self) -> dict:
-        """Kalibr's IMU noise values: the worst axis of each sensor (continuous time)."""
-        out = {}
+        """Kalibr's IMU noise values: the worst axis of each sensor (continuous time). Never
+        None: where the curve does not resolve a term on some axis, the largest of the fitted
+        values and the upper bounds (from the longest τ) is written, and ``notes`` says so."""
+        out: dict = {}
+        notes = []
         for name, key in (("accel", "accelerometer"), ("gyro", "gyroscope")):
             s = self.sensors[name]
-            nd = [v for v in s.term("white") if v is not None]
-            rw = [v for v in s.term("random_walk") if v is not None]
-            out[f"{key}_noise_density"] = max(nd) if nd else None
-            out[f"{key}_random_walk"] = max(rw) if rw else None
+            for term, field_ in (("white", "noise_density"), ("random_walk", "random_walk")):
+                vals, bounded = [], []
+                for axis, f in zip("xyz", s.fits, strict=True):
+                    t = f.terms[term]
+                    if t.value is not None:
+                        vals.append(t.value)
+                    elif t.upper_bound is not None:
+                        vals.append(t.upper_bound)
+                        bounded.append(axis)
+                out[f"{key}_{field_}"] = max(vals) if vals else None
+                if bounded:
+                    notes.append(f"{key}_{field_}: an upper bound — the curve does not resolve "
+                                 f"it on {', '.join(bounded)} (record longer)")
         out["update_rate"] = self.rate_hz
+        out["notes"] = notes
         return out
 
     def to_json(self) -> dict:
@@ -116,8 +129,10 @@ class DriftResult:
                 "random_walk": rw,
                 "bias_instability": s.term("bias_instability"),
                 "quantization": s.term("quantization"),
+                "rate_ramp": s.term("rate_ramp"),
                 "tau_ranges_s": {k: s.ranges(k) for k in
                                  ("white", "random_walk", "bias_instability", "quantization")},
+                "noise_terms": [_terms_json(f) for f in s.fits],
                 "discrete": {
                     "noise_sigma_per_sample": [None if v is None else v * math.sqrt(self.rate_hz)
                                                for v in nd],
@@ -148,6 +163,20 @@ class DriftResult:
             kalibr=self.kalibr(),
         )
         return out
+
+
+def _terms_json(f: NoiseFit) -> dict:
+    """One axis' noise model: the chosen terms, and each term's value, confidence interval,
+    τ range, upper bound (when not resolved) and a note."""
+    return {
+        "chosen": list(f.chosen),
+        "criterion_bic": f.criterion,
+        "tau_correlation_factor": f.kappa,
+        "terms": {k: {"value": t.value, "ci68": None if t.ci is None else list(t.ci),
+                      "tau_range_s": None if t.tau_range is None else list(t.tau_range),
+                      "upper_bound": t.upper_bound, "note": t.note}
+                  for k, t in f.terms.items()},
+    }
 
 
 def _series(data: ImuData, x: np.ndarray, clip: ClipSettings):
@@ -242,8 +271,9 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
                 seg_data, data.rate_hz,
                 [grid, allan.tau_grid(n_long, data.rate_hz, "log", 10)])
         trust = (max(s.stop - s.start for s in segs) / data.rate_hz) / 10.0
-        fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], tau_min,
-                          tau_trust=trust) for c in range(3)]
+        nfs = NoiseFitSettings(tau_min_s=tau_min, tau_trust_s=trust)
+        fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], nfs)
+                for c in range(3)]
         st, sv = _decimate(t_w, est, settings.max_series_points)
         stemp = None if temp_w is None else _decimate(t_w, temp_w[:, None],
                                                       settings.max_series_points)[1][:, 0]

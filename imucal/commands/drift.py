@@ -110,15 +110,40 @@ def _print(r) -> None:
         for ax in "xyz":
             t.add_column(ax, justify="right")
         for label, key, scale, fmt in rows[name]:
-            vals = s.term(key) if key in ("white", "bias_instability", "random_walk") \
-                else getattr(s, key).tolist()
-            t.add_row(label, *[_fmt(v, scale, fmt) for v in vals])
+            if key in ("white", "bias_instability", "random_walk"):
+                cells = [_term_cell(f.terms[key], scale, fmt) for f in s.fits]
+            else:
+                cells = [_fmt(v, scale, fmt) for v in getattr(s, key).tolist()]
+            t.add_row(label, *cells)
         if s.temp_slope is not None:
             t.add_row("per °C (R²)", *[f"{v * rows[name][0][2]:.4f} ({r2:.2f})"
                                        for v, r2 in zip(s.temp_slope, s.temp_r2, strict=True)])
         console.print(t)
-    console.print("  — : the curve has no region where that term dominates (e.g. no flat "
-                  "bias-instability floor, or the recording is too short for the random walk)")
+    console.print("  — : the curve does not show that term (e.g. no flat bias-instability "
+                  "floor); ≤ : not resolved (the recording is too short), an upper bound from "
+                  "the longest τ; ± : the 68 % interval from the Allan curve's degrees of "
+                  "freedom")
+    for w in result_notes(r):
+        console.print(f"  {w}")
+
+
+def result_notes(r) -> list[str]:
+    """Which terms the noise model kept, per sensor and axis."""
+    out = []
+    for name in ("gyro", "accel"):
+        chosen = ["+".join(f.chosen) for f in r.sensors[name].fits]
+        out.append(f"{name} noise model (by BIC, per axis x/y/z): " + " | ".join(chosen))
+    return out
+
+
+def _term_cell(term, scale: float, fmt: str) -> str:
+    if term.value is None:
+        return "—" if term.upper_bound is None else "≤ " + fmt % (term.upper_bound * scale)
+    cell = fmt % (term.value * scale)
+    if term.ci is not None:
+        half = (term.ci[1] - term.ci[0]) / 2
+        cell += " ± " + fmt % (half * scale)
+    return cell
 
 
 def register(app) -> None:

@@ -1,0 +1,139 @@
+"""Noise-term benchmark: the IEEE-952 fit by model selection (NNLS in σ², BIC with the τ
+correlation) — speed against the bounded nonlinear solver on the same curves, accuracy of N, K
+(and B) over many simulated still recordings with the coverage of the reported 68 % intervals,
+and `imucal drift` of 1 h at 1 kHz end to end (target ≤ 5 s).
+
+    python bench/bench_noise.py [--seeds 20] [--skip-drift]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from imucal.algo import allan
+from imucal.algo import noise_model as nm
+from imucal.sim.sensor_model import random_walk_steps, white_sigma
+
+
+def white_rw(rng, n: int, rate: float, white: float, walk: float) -> np.ndarray:
+    y = rng.standard_normal((n, 3)) * white_sigma(white, rate)
+    return y + np.cumsum(random_walk_steps(rng, walk, n, 1.0 / rate), axis=0)
+
+
+def flicker(rng, n: int, rate: float, b: float) -> np.ndarray:
+    f = np.fft.rfftfreq(n, 1 / rate)
+    psd = np.zeros_like(f)
+    psd[1:] = b**2 / (2 * math.pi * f[1:])
+    amp = np.sqrt(psd * rate / n / 2) * n
+    spec = rng.standard_normal((f.size, 3)) + 1j * rng.standard_normal((f.size, 3))
+    return np.fft.irfft(spec * amp[:, None], n, axis=0)
+
+
+def curves(y: np.ndarray, rate: float):
+    return allan.oadev([y], rate, allan.tau_grid(len(y), rate, "log", 10))
+
+
+def speed() -> None:
+    y = white_rw(np.random.default_rng(0), 360_000, 100.0, 1.5e-3, 4e-5)
+    r = curves(y, 100.0)
+    design = nm._design(r.tau)[:, :5]
+    var, edf = r.adev[:, 0] ** 2, r.edf[:, 0]
+    nm.nnls_irls(design, var, edf)
+    t0 = time.perf_counter()
+    for _ in range(20):
+        nm.nnls_irls(design, var, edf)
+    t_fast = (time.perf_counter() - t0) / 20
+    t0 = time.perf_counter()
+    for _ in range(3):
+        nm.nnls_irls_reference(design, var, edf)
+    t_slow = (time.perf_counter() - t0) / 3
+    t0 = time.perf_counter()
+    for c in range(3):
+        nm.fit_noise(r.tau, r.adev[:, c], r.edf[:, c])
+    t_sel = (time.perf_counter() - t0) / 3
+    print(f"one 5-term fit ({len(r.tau)} τ): NNLS {t_fast * 1e3:.2f} ms, bounded least squares "
+          f"(reference) {t_slow * 1e3:.1f} ms — {t_slow / t_fast:.0f}× faster; the whole model "
+          f"selection (all subsets) {t_sel * 1e3:.1f} ms per axis")
+
+
+def accuracy(seeds: int) -> None:
+    rate = 100.0
+    cases = [("1 h, white 1.5e-3 + RW 4e-5 (issue 12)", 1, 1.5e-3, 4e-5, 0.0),
+             ("3 h, white 1.5e-3 + RW 4e-5", 3, 1.5e-3, 4e-5, 0.0),
+             ("3 h, white 1.5e-3 + B 7.5e-4 + RW 1e-4", 3, 1.5e-3, 1e-4, 7.5e-4)]
+    print(f"\naccuracy over {seeds} seeds × 3 axes (ratio to truth; coverage of the 68 % "
+          "interval; how often B is reported)")
+    print(f"{'case':42s} {'N max|err|':>10s} {'K rms err':>9s} {'K max|err|':>10s} "
+          f"{'K>25 %':>7s} {'K null':>6s} {'N cov':>6s} {'K cov':>6s} {'B rep.':>6s} "
+          f"{'B max|err|':>10s}")
+    for label, hours, n_true, k_true, b_true in cases:
+        n = int(hours * 3600 * rate)
+        nr, kr, ncov, kcov, brep, br = [], [], [], [], 0, []
+        for seed in range(seeds):
+            rng = np.random.default_rng(seed)
+            y = white_rw(rng, n, rate, n_true, k_true)
+            if b_true:
+                y += flicker(rng, n, rate, b_true)
+            r = curves(y, rate)
+            s = nm.NoiseFitSettings(tau_trust_s=n / rate / 10)
+            for c in range(3):
+                f = nm.fit_noise(r.tau, r.adev[:, c], r.edf[:, c], s)
+                w, k, b = (f.terms[x] for x in ("white", "random_walk", "bias_instability"))
+                nr.append(w.value / n_true)
+                kr.append(np.nan if k.value is None else k.value / k_true)
+                ncov.append(w.ci is not None and w.ci[0] <= n_true <= w.ci[1])
+                kcov.append(k.ci is not None and k.ci[0] <= k_true <= k.ci[1])
+                if b.value is not None:
+                    brep += 1
+                    br.append(b.value / b_true if b_true else np.nan)
+        nr, kr = np.array(nr), np.array(kr)
+        berr = f"{np.nanmax(np.abs(np.array(br) - 1)):10.3f}" if b_true and br else f"{'—':>10s}"
+        print(f"{label:42s} {np.max(np.abs(nr - 1)):10.4f} "
+              f"{np.sqrt(np.nanmean((kr - 1) ** 2)):9.3f} {np.nanmax(np.abs(kr - 1)):10.3f} "
+              f"{int(np.sum(np.abs(kr - 1) > 0.25)):4d}/{len(kr):<2d} {int(np.isnan(kr).sum()):6d} "
+              f"{np.mean(ncov):6.2f} {np.mean(kcov):6.2f} {brep:3d}/{len(kr):<2d} {berr}")
+
+
+def drift_1khz() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "still1k.mcap"
+        subprocess.run([sys.executable, "-m", "imucal", "simulate", "static", "-o", str(p),
+                        "--duration", "3600", "--rate", "1000", "--seed", "2"], check=True,
+                       capture_output=True)
+        cmd = [sys.executable, "-m", "imucal", "drift", str(p), "--json"]
+        subprocess.run(cmd, check=True, capture_output=True)  # warm (numba cache)
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "imucal", "info", str(p)], check=True,
+                       capture_output=True)
+        t_info = time.perf_counter() - t0
+    print(f"\n`imucal drift` of 1 h at 1 kHz (3.6 M samples), end to end: best {min(times):.2f} s "
+          f"of {len(times)} (target ≤ 5 s: ratio {min(times) / 5.0:.2f}); `imucal info` of the "
+          f"same file (start-up + open) {t_info:.2f} s")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--skip-drift", action="store_true")
+    a = ap.parse_args()
+    speed()
+    accuracy(a.seeds)
+    if not a.skip_drift:
+        drift_1khz()
+
+
+if __name__ == "__main__":
+    main()
