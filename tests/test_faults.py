@@ -10,6 +10,7 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from imucal.sim.simulator import SimSettings, simulate
@@ -147,3 +148,279 @@ def test_numpy_warnings_do_not_leak(capsys, tmp_path):
     assert capsys.readouterr().err == "imucal: warning: a b\n"
 
 
+
+
+# ----------------------------------------------------------------------------- 3, 4, 8: damage
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from imucal.errors import ImucalError  # noqa: E402
+from imucal.session import records as mr  # noqa: E402
+from imucal.session.model import Pose, SensorConfig  # noqa: E402
+
+N_SAMPLES, CHUNK = 3000, 500
+KINDS = {mr.OP_HEADER: "header", mr.OP_SCHEMA: "schema", mr.OP_CHANNEL: "channel",
+         mr.OP_METADATA: "metadata", mr.OP_CHUNK: "chunk", mr.OP_DATA_END: "data end",
+         mr.OP_STATISTICS: "statistics", mr.OP_CHUNK_INDEX: "chunk index",
+         mr.OP_METADATA_INDEX: "metadata index", mr.OP_SUMMARY_OFFSET: "summary offset",
+         mr.OP_FOOTER: "footer"}
+FAULTS = {"flips": 0, "truncations": 0}
+
+
+class Written:
+    """A session written with known content, its bytes, and where each record lies."""
+
+    def __init__(self, directory: Path, compression: str) -> None:
+        from imucal.session.writer import SessionWriter
+
+        rng = np.random.default_rng(11)
+        n = N_SAMPLES
+        self.raw = rng.integers(-32768, 32768, (n, 7)).astype(np.int16)
+        self.counter = np.arange(n, dtype=np.uint32)
+        self.dev = (np.arange(n, dtype=np.uint64) * 1000 + 17).astype(np.uint64)
+        self.log = (1_700_000_000_000_000_000 + np.arange(n, dtype=np.uint64) * 1_000_000)
+        self.q = rng.normal(size=(n, 4))
+        self.omega = rng.normal(size=(n, 3))
+        self.path = directory / f"w{compression or 'none'}.mcap"
+        with SessionWriter(self.path, SensorConfig(source="serial"), with_truth=True,
+                           truth_params={"gravity": 9.81}, compression=compression,
+                           chunk_samples=CHUNK) as w:
+            w.write_samples(self.raw, self.counter, self.dev, self.log)
+            w.write_truth(self.counter, self.q, self.omega, self.log)
+            w.write_pose(Pose(0, 10, 400, "z up", [0.0, 0.0, 1.0]), int(self.log[10]))
+        self.data = self.path.read_bytes()
+        self.records: list[tuple[str, int, int]] = []  # (kind, start, end)
+        pos = len(mr.MAGIC)
+        while pos + 9 <= len(self.data) - len(mr.MAGIC):
+            op, length = mr._REC_HEAD.unpack_from(self.data, pos)
+            self.records.append((KINDS.get(op, hex(op)), pos, pos + 9 + length))
+            pos += 9 + length
+        self.records.append(("magic", 0, 8))
+        self.chunks = [(a, b) for k, a, b in self.records if k == "chunk"]
+        self.first_chunk = self.chunks[0][0]
+
+    def chunk_counters(self, a: int, b: int) -> tuple[str, np.ndarray] | None:
+        """Which channel and counters chunk [a, b) holds (decoded from the pristine bytes)."""
+        from imucal.session.reader import parse_chunk_records
+
+        ch = mr.parse_chunk(memoryview(self.data)[a + 9 : b])
+        raw = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
+        from imucal.session import schema as ss
+
+        specs = {1: (ss.SAMPLE_RECORD, None), 2: (ss.TRUTH_RECORD, None)}
+        items = parse_chunk_records(raw, specs)
+        cid, run = items[0]
+        if cid is None:
+            return None
+        return ("raw" if cid == 1 else "truth"), run["payload"]["counter"].copy()
+
+
+@pytest.fixture(scope="module", params=["", "lz4", "zstd"], ids=["none", "lz4", "zstd"])
+def written(request, tmp_path_factory) -> Written:
+    return Written(tmp_path_factory.mktemp("w"), request.param)
+
+
+def read_damaged(w: Written, data: bytes, tmp: Path):
+    """Read damaged bytes: a clear ImucalError, or a session whose every sample was written."""
+    import warnings
+
+    from imucal.session.reader import read_session
+
+    p = tmp / "damaged.mcap"
+    p.write_bytes(data)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            s = read_session(p)
+    except ImucalError as exc:
+        assert str(exc) and "\n" not in str(exc)
+        return None
+    c = s.counter.astype(np.int64)
+    assert np.all(c < N_SAMPLES), "a counter that was never written"
+    assert np.array_equal(s.raw, w.raw[c]), "a sample that was never written"
+    assert np.array_equal(s.device_time_us, w.dev[c]) and np.array_equal(s.log_time_ns, w.log[c])
+    assert len(np.unique(c)) == len(c), "a sample returned twice"
+    if s.truth is not None:
+        tc = s.truth.counter.astype(np.int64)
+        assert np.all(tc < N_SAMPLES)
+        assert np.array_equal(s.truth.q, w.q[tc]) and np.array_equal(s.truth.omega, w.omega[tc])
+    return s
+
+
+def assert_keeps_undamaged_chunks(w: Written, s, damaged: list[tuple[int, int]], cut: int):
+    """Every chunk that is wholly before ``cut`` and touched by no damaged byte is in ``s``."""
+    have = {"raw": set(s.counter.tolist()),
+            "truth": set() if s.truth is None else set(s.truth.counter.tolist())}
+    for a, b in w.chunks:
+        if b > cut or any(a <= x < b for x, _ in damaged):
+            continue
+        got = w.chunk_counters(a, b)
+        if got is None:
+            continue
+        kind, counters = got
+        assert set(counters.tolist()) <= have[kind], f"undamaged {kind} chunk at {a} lost"
+
+
+def _flip(data: bytes, flips: list[tuple[int, int]]) -> bytes:
+    b = bytearray(data)
+    for pos, bit in flips:
+        b[pos] ^= 1 << bit
+    return bytes(b)
+
+
+@st.composite
+def flips_in(draw, w: Written):
+    """1–3 bit flips, each in a record of a kind drawn first (so every kind is hit; half of
+    them in chunks, where the data is)."""
+    out = []
+    for _ in range(draw(st.integers(1, 3))):
+        kinds = sorted({k for k, _, _ in w.records})
+        kind = draw(st.sampled_from(kinds + ["chunk"] * len(kinds)))  # half in the chunks
+        spans = [(a, b) for k, a, b in w.records if k == kind]
+        a, b = draw(st.sampled_from(spans))
+        out.append((draw(st.integers(a, b - 1)), draw(st.integers(0, 7))))
+    return out
+
+
+FAULT_SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
+                          suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                 HealthCheck.too_slow])
+
+
+@FAULT_SETTINGS
+@given(data=st.data())
+def test_bit_flips_never_yield_unwritten_samples_and_repair_keeps_good_chunks(
+        written, tmp_path, data):
+    from imucal.session.reader import read_session
+    from imucal.session.writer import write_session
+
+    flips = data.draw(flips_in(written))
+    FAULTS["flips"] += len(flips)
+    s = read_damaged(written, _flip(written.data, flips), tmp_path)
+    if all(pos >= written.first_chunk for pos, _ in flips):  # the header region is intact
+        assert s is not None
+        assert_keeps_undamaged_chunks(written, s, flips, len(written.data))
+        fixed = tmp_path / "fixed.mcap"
+        write_session(fixed, s)
+        again = read_session(fixed)
+        assert not again.truncated and np.array_equal(again.raw, s.raw)
+
+
+@FAULT_SETTINGS
+@given(data=st.data())
+def test_truncations_never_yield_unwritten_samples(written, tmp_path, data):
+    cut = data.draw(st.integers(0, len(written.data) - 1))
+    flips = data.draw(st.lists(st.tuples(st.integers(0, max(cut - 1, 0)), st.integers(0, 7)),
+                               max_size=1)) if cut else []
+    FAULTS["truncations"] += 1
+    FAULTS["flips"] += len(flips)
+    s = read_damaged(written, _flip(written.data[:cut], flips), tmp_path)
+    if cut > written.first_chunk and all(p >= written.first_chunk for p, _ in flips):
+        assert s is not None and s.truncated
+        assert_keeps_undamaged_chunks(written, s, flips, cut)
+
+
+def test_fault_counts_reported(capsys):
+    """Runs last in this module: prints how many faults the property tests injected."""
+    with capsys.disabled():
+        print(f"\nfault injection: {FAULTS['flips']} bit flips, {FAULTS['truncations']} "
+              "truncations")
+
+
+def _small_session(path: Path, **kw) -> Written:
+    from imucal.session.writer import SessionWriter
+
+    raw = np.arange(7000, dtype=np.int16).reshape(1000, 7)
+    counter = np.arange(1000, dtype=np.uint32)
+    t = np.arange(1000, dtype=np.uint64) * 10_000
+    with SessionWriter(path, kw.pop("config", SensorConfig()), chunk_samples=200, **kw) as w:
+        w.write_samples(raw, counter, t, t + 1)
+    return raw
+
+
+def test_a_file_cut_after_data_end_is_not_complete(tmp_path):
+    from imucal.session.reader import read_session
+
+    p = tmp_path / "s.mcap"
+    raw = _small_session(p)
+    data = p.read_bytes()
+    end = data.rfind(bytes([mr.OP_DATA_END]) + (4).to_bytes(8, "little")) + 13
+    p.write_bytes(data[: end + 40])  # the data end record, then part of the summary
+    with pytest.warns(Warning, match="summary and footer are missing"):
+        s = read_session(p)
+    assert s.truncated and np.array_equal(s.raw, raw)
+
+
+def test_a_damaged_statistics_count_does_not_exhaust_memory(tmp_path):
+    """Old files have no summary CRC: a flipped count must still not be believed."""
+    from imucal.session.reader import read_session
+
+    p = tmp_path / "s.mcap"
+    raw = _small_session(p)
+    data = bytearray(p.read_bytes())
+    data[-12:-8] = bytes(4)  # footer CRC 0: as files written before it existed
+    pos = data.find(bytes([mr.OP_STATISTICS]))
+    while mr._REC_HEAD.unpack_from(data, pos)[1] > 200:  # the real Statistics record
+        pos = data.find(bytes([mr.OP_STATISTICS]), pos + 1)
+    data[pos + 9 + 7] = 0x40  # message_count's top byte: ~4.6e18 messages
+    per_channel = pos + 9 + 42 + 4 + 2  # the first per-channel count
+    data[per_channel + 7] = 0x40
+    p.write_bytes(bytes(data))
+    s = read_session(p)
+    assert not s.truncated and s.samples == 1000 and np.array_equal(s.raw, raw)
+
+
+def test_a_damaged_summary_falls_back_to_scanning(tmp_path):
+    from imucal.session.reader import read_session
+
+    p = tmp_path / "s.mcap"
+    raw = _small_session(p)
+    data = bytearray(p.read_bytes())
+    data[-60] ^= 0xFF  # inside the summary: its CRC no longer checks out
+    p.write_bytes(bytes(data))
+    with pytest.warns(Warning, match="summary is damaged"):
+        s = read_session(p)
+    assert np.array_equal(s.raw, raw)
+
+
+def test_damaged_metadata_is_a_clear_error_or_left_out(tmp_path):
+    from imucal.session import schema as ss
+    from imucal.session.reader import read_session
+    from imucal.session.writer import SessionWriter
+
+    p = tmp_path / "range.mcap"
+    _small_session(p, config=SensorConfig(accel_range_g=3))
+    with pytest.raises(ImucalError, match="accel_range_g = '3'"):
+        read_session(p)
+    p = tmp_path / "truth.mcap"
+    with SessionWriter(p, SensorConfig()) as w:
+        w._write_metadata(ss.TRUTH_METADATA, {"gravity": "9.81", "noise": "{not json"})
+        w.write_samples(np.zeros((10, 7), np.int16), np.arange(10, dtype=np.uint32),
+                        np.arange(10, dtype=np.uint64), np.arange(10, dtype=np.uint64))
+    with pytest.warns(Warning, match="'noise' is damaged"):
+        s = read_session(p)
+    assert s.truth_params == {"gravity": 9.81} and s.samples == 10
+
+
+def test_repair_salvages_chunks_after_a_damaged_one(tmp_path, capsys):
+    """Issue 18 item 3: one flipped bit in chunk 1 used to end the recovery there."""
+    from imucal.session.reader import read_session
+
+    p = tmp_path / "s.mcap"
+    raw = _small_session(p)
+    data = bytearray(p.read_bytes())
+    chunks = []
+    pos = len(mr.MAGIC)
+    while pos + 9 <= len(data) - 8:
+        op, length = mr._REC_HEAD.unpack_from(data, pos)
+        if op == mr.OP_CHUNK:
+            chunks.append((pos, pos + 9 + length))
+        pos += 9 + length
+    a, b = chunks[0]
+    data[(a + b) // 2] ^= 0x01
+    p.write_bytes(bytes(data))
+    code, out, err = cli(capsys, "repair", p, "-o", tmp_path / "fixed.mcap")
+    assert code == 0, err
+    assert "Recovered 800 samples" in out and "CRC" in out, out
+    s = read_session(tmp_path / "fixed.mcap")
+    assert not s.truncated and s.samples == 800 and np.array_equal(s.raw, raw[200:])

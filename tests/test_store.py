@@ -176,13 +176,15 @@ def test_corrupt_chunk_is_caught_by_crc(tmp_path):
     data[len(data) // 2] ^= 0x10
     path.write_bytes(bytes(data))
     with pytest.warns(ImucalWarning, match="CRC"):
-        s = read_session(path, verify=True)
-    assert s.truncated and s.samples < 5000 and np.array_equal(s.raw, raw[: s.samples])
+        s = read_session(path)
+    # the damaged chunk is skipped, every other one is read
+    assert s.truncated and s.samples == 4000 and s.dropped == 1000
+    assert np.array_equal(s.raw, raw[s.counter]) and np.array_equal(s.counter, counter[s.counter])
 
 
 @pytest.mark.parametrize(
     "content, needle",
-    [(b"", "empty"), (b"t,ax\n1,2\n", "not an MCAP"), (b"\x89MCAP0\r\n", "no /imu/raw")],
+    [(b"", "empty"), (b"t,ax\n1,2\n", "not an MCAP"), (b"\x89MCAP0\r\n", "cut short at byte 8")],
 )
 def test_bad_files_raise_one_clear_error(tmp_path, content, needle):
     path = tmp_path / "bad.mcap"

@@ -1,4 +1,5 @@
-"""`imucal repair`: rewrite a session whose writer died (no summary, cut-short chunk)."""
+"""`imucal repair`: rewrite a session whose writer died (no summary, cut-short chunk) or whose
+file was damaged (flipped bits): every undamaged chunk is kept, each one CRC-checked."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from imucal.commands.common import console
 
@@ -17,9 +19,12 @@ def repair_cmd(
     output: Annotated[Path, typer.Option("-o", "--output", help="Where to write the complete "
                                          "session (never over the input).", show_default=False)],
 ) -> None:
-    """Recover a session cut short by a crash, power loss or an unplugged cable.
+    """Recover a session cut short by a crash, power loss or an unplugged cable, or damaged on
+    disk.
 
-    Every complete chunk is kept (CRC-checked) and written as a complete, indexed file."""
+    Every complete chunk whose CRC checks out is kept — also those after a damaged one — and
+    written as a complete, indexed file; a damaged chunk is left out (its samples show as
+    dropped)."""
     from imucal.io.output import atomic_output, check_outputs
     from imucal.session.reader import read_session, truncation_reason
     from imucal.session.writer import write_session
@@ -27,19 +32,19 @@ def repair_cmd(
     check_outputs({"-o": output}, [broken])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        session = read_session(broken, verify=True)
+        session = read_session(broken)
     with atomic_output(output) as tmp:
         write_session(tmp, session)
+    name, out = escape(broken.name), escape(str(output))
     if session.truncated:
-        problem = truncation_reason(session)
+        problem = escape(truncation_reason(session))
         console.print(
-            f"[yellow]repaired[/] {broken.name}: {problem}. Recovered {session.samples:,} "
-            f"samples ({session.recovered_bytes:,} of {session.file_bytes:,} bytes); wrote "
-            f"{output}"
+            f"[yellow]repaired[/] {name}: {problem}. Recovered {session.samples:,} "
+            f"samples ({session.recovered_bytes:,} of {session.file_bytes:,} bytes); wrote {out}"
         )
     else:
-        console.print(f"[green]{broken.name} was complete[/]; wrote an identical session to "
-                      f"{output} ({session.samples:,} samples)")
+        console.print(f"[green]{name} was complete[/]; wrote an identical session to "
+                      f"{out} ({session.samples:,} samples)")
 
 
 def register(app) -> None:

@@ -39,34 +39,37 @@ _MSG_HEAD = mr.MESSAGE_BODY_HEADER_SIZE
 """Channel id, sequence, log and publish time before a message's data."""
 
 ChunkItem = tuple["int | None", Any]
-"""(channel id, fields) for a run of fixed-size messages, (None, record bytes) for another."""
+"""(channel id, records) for a run of fixed-size messages, (None, record bytes) for another."""
 
 
 class _Sink:
-    """Collects one fixed-size channel's fields, into preallocated arrays when the count is known."""
+    """Collects one fixed-size channel's fields. With a capacity (from the summary, or an upper
+    bound from the chunk sizes) the fields are copied once, straight from the decompressed
+    chunk into the output arrays; past it, or without one, in compact parts."""
 
     def __init__(self, spec: dict, capacity: int | None):
         self.spec = spec
         self.n = 0
         self.parts: list[dict[str, np.ndarray]] | None = None
-        if capacity is not None:
+        self.arrays: dict[str, np.ndarray] | None = None
+        if capacity:
             self.arrays = {k: np.empty((capacity, *shape), dt) for k, (dt, shape) in spec.items()}
         else:
-            self.arrays = None
             self.parts = []
 
-    def add(self, fields: dict[str, np.ndarray]) -> None:
-        """Append compact field arrays (as :func:`extract_fields` makes them)."""
-        k = len(fields["log_time"])
+    def add(self, records: np.ndarray) -> None:
+        """Append a run of whole records (a view into a decompressed chunk)."""
+        k = len(records)
         if self.arrays is not None and self.n + k > len(self.arrays["log_time"]):
-            # The summary undercounted: keep what we have as the first part and go on in parts.
+            # The capacity was too small: keep what we have as the first part, go on in parts.
             self.parts = [{f: a[: self.n] for f, a in self.arrays.items()}]
             self.arrays = None
+        payload = records["payload"]
         if self.arrays is not None:
             for f, a in self.arrays.items():
-                a[self.n : self.n + k] = fields[f]
+                a[self.n : self.n + k] = records[f] if f == "log_time" else payload[f]
         else:
-            self.parts.append(fields)
+            self.parts.append(extract_fields(records, self.spec))
         self.n += k
 
     def result(self) -> dict[str, np.ndarray]:
@@ -77,8 +80,35 @@ class _Sink:
         return {f: np.concatenate([p[f] for p in self.parts]) for f in self.spec}
 
 
+# Opcodes that may stand at the top level of a data section (the spec's order: header, then
+# any of these, then DataEnd). Anything else there means the record is damaged.
+_DATA_OPS = {mr.OP_SCHEMA, mr.OP_CHANNEL, mr.OP_MESSAGE, mr.OP_CHUNK, mr.OP_MESSAGE_INDEX,
+             mr.OP_ATTACHMENT, mr.OP_METADATA, mr.OP_DATA_END}
+_AFTER_CHUNKS = {mr.OP_CHUNK, mr.OP_DATA_END}
+
+
+def _message_index_ok(head: bytes, length: int) -> bool:
+    """A MessageIndex body is a channel id and a u32-length array of 16-byte entries."""
+    if length < 6 or len(head) < 6:
+        return False
+    (n,) = struct.unpack_from("<I", head, 2)
+    return n % 16 == 0 and 6 + n == length
+
+
+_COMPRESSIONS = ("", "lz4", "zstd")
+_MAX_CHUNK_BYTES = 1 << 32
+"""A chunk declaring more than this (4 GiB) uncompressed is damaged (imucal writes ~1 MB)."""
+
+
 class _Reader:
-    def __init__(self, buf, path: Path, verify: bool = False):
+    """Reads a session in three steps: (1) walk the data section's record headers, skipping a
+    damaged record by scanning forward for the next valid chunk header; (2) add every chunk the
+    summary indexes that the walk missed (the summary is trusted only as far as it checks out:
+    its CRC, or each index entry against the chunk it points to); (3) decompress the chunks on
+    worker threads, check each one's CRC, and copy the records of every undamaged chunk, in file
+    order, into the output. A damaged chunk is skipped and named; never read as data."""
+
+    def __init__(self, buf: mr.PreadFile, path: Path):
         self.buf = buf
         self.path = path
         self.schemas: dict[int, mr.SchemaRecord] = {}
@@ -88,26 +118,163 @@ class _Reader:
         self.poses: list[Pose] = []
         self.capacity: dict[int, int] = {}
         self.compressions: set[str] = set()
-        self.truncated = False
-        self.recovered = buf.size
-        self.problem = ""
-        self.verify = verify
+        self.cut_at: int | None = None
+        """Where the file is cut short (an incomplete record starts), if it is."""
+        self.damaged: list[tuple[int, int, str]] = []
+        """(offset, bytes lost, why) of each damaged record that was skipped."""
+        self.unclosed = False
+        self.summary_note = ""
+        self.notes: list[str] = []
+        self.chunk_sizes: list[int] = []
+        self.footer_ok = False
+        self.summary_channels: list[bytes] = []
+        """Channel records of a verified summary: they override damaged copies in the data."""
 
-    # -- summary: only the statistics, to preallocate
-    def read_capacity(self) -> None:
-        foot = mr.parse_footer(self.buf)
-        if foot is None or foot[0] == 0:
-            return
+    # ------------------------------------------------------------------ 1: the data section
+    def chunk_header_ok(self, pos: int, head: bytes, limit: int) -> int | None:
+        """The record length if ``head`` (bytes from ``pos``) starts a plausible chunk record
+        that ends by ``limit``; else None."""
+        if len(head) < _CHUNK_NAME or head[0] != mr.OP_CHUNK:
+            return None
+        length, size, clen = _CHUNK_LEN.unpack_from(head, 1)
+        if pos + _HEAD + length > limit or clen > 8 or size > _MAX_CHUNK_BYTES:
+            return None
+        if len(head) < _CHUNK_NAME + clen + 8:
+            return None
+        comp = head[_CHUNK_NAME : _CHUNK_NAME + clen]
+        if comp not in (b"", b"lz4", b"zstd"):
+            return None
+        (records,) = mr._U64.unpack_from(head, _CHUNK_NAME + clen)
+        if _CHUNK_NAME - _HEAD + clen + 8 + records != length:
+            return None
+        return length
+
+    def resync(self, start: int, limit: int) -> int | None:
+        """The offset of the next plausible chunk record at or after ``start``."""
+        window = 1 << 20
+        pos = start
+        while pos < limit:
+            block = self.buf.read(pos, min(window + 64, limit - pos))
+            i = block.find(b"\x06")
+            while 0 <= i < min(window, len(block)):
+                if self.chunk_header_ok(pos + i, block[i : i + 64], limit) is not None:
+                    return pos + i
+                i = block.find(b"\x06", i + 1)
+            pos += window
+        return None
+
+    def walk(self, limit: int, summary_start: int) -> list[tuple[int, int, int]]:
+        """All sound top-level records of the data section, in order."""
+        items: list[tuple[int, int, int]] = []
+        buf = self.buf
+        pos = len(mr.MAGIC)
+        if buf.size < pos + _HEAD:
+            self.cut_at = pos
+            return items
+        op, length = mr._REC_HEAD.unpack_from(buf.read(pos, _HEAD), 0)
+        if op != mr.OP_HEADER or pos + _HEAD + length > limit:
+            self.cut_at = pos
+            return items
         try:
-            for op, body, length in mr.iter_records(self.buf, foot[0], self.buf.size - 8):
-                if op == mr.OP_STATISTICS:
-                    self.capacity = mr.parse_statistics(self.buf.read(body, length))
-                    return
-                if op == mr.OP_FOOTER:
-                    return
-        except (mr.Truncated, struct.error, ValueError):
-            self.capacity = {}
+            _profile, library = mr.parse_header(buf.read(pos + _HEAD, min(length, 4096)))
+        except (ValueError, UnicodeDecodeError, struct.error):
+            library = ""
+        # imucal's own layout: schemas, channels and metadata, then only chunks. Anything else
+        # in such a file is damage; after damage, only chunks are believed (a jump into the
+        # middle of a damaged chunk must not yield its records as top-level messages).
+        strict = library.startswith("imucal")
+        allowed = _DATA_OPS
+        pos += _HEAD + length
+        while True:
+            if pos + _HEAD > limit:
+                if pos < limit:
+                    self.cut_at = pos
+                elif summary_start == 0:
+                    self.unclosed = True
+                return items
+            head = buf.read(pos, min(_HEAD + 64, limit - pos))
+            op, length = mr._REC_HEAD.unpack_from(head, 0)
+            bad = ""
+            if op not in allowed:
+                bad = f"unexpected record type 0x{op:02x}"
+            elif op == mr.OP_CHUNK:
+                if self.chunk_header_ok(pos, head, limit) is None:
+                    bad = "damaged chunk header"
+            elif pos + _HEAD + length > limit:
+                bad = "record runs past the end"
+            elif op == mr.OP_DATA_END and length != 4:
+                bad = "damaged data-end record"
+            elif op == mr.OP_MESSAGE_INDEX and not _message_index_ok(buf.read(pos + _HEAD, 6),
+                                                                     length):
+                bad = "damaged message index"
+            if op == mr.OP_CHUNK and strict:
+                allowed = _AFTER_CHUNKS
+            if bad:
+                allowed = _AFTER_CHUNKS
+                nxt = self.resync(pos + 1, limit)
+                if nxt is None:
+                    if op in _DATA_OPS and pos + _HEAD + length > limit and not summary_start:
+                        self.cut_at = pos  # the usual crash: the last record is incomplete
+                    else:
+                        self.damaged.append((pos, limit - pos, bad))
+                    return items
+                self.damaged.append((pos, nxt - pos, bad))
+                pos = nxt
+                continue
+            if op == mr.OP_DATA_END:
+                if not self.footer_ok:
+                    self.summary_note = ("the file ends after its data: the summary and footer "
+                                         "are missing (cut short while closing)")
+                return items
+            items.append((op, pos + _HEAD, length))
+            pos += _HEAD + length
 
+    # ------------------------------------------------------------------ 2: the summary
+    def read_summary(self) -> tuple[int, list[tuple[int, int]]]:
+        """(summary start or 0, chunk (offset, length) pairs the summary indexes). Statistics
+        set the capacities only when the summary's CRC checks out (or is absent and the values
+        are bounded by the file's size)."""
+        foot = mr.parse_footer(self.buf)
+        self.footer_ok = foot is not None
+        if foot is None:
+            return 0, []
+        start, _offset_start, crc = foot
+        if start == 0:
+            return 0, []
+        size = self.buf.size
+        footer_pos = size - 8 - mr.FOOTER_SIZE
+        if not len(mr.MAGIC) < start <= footer_pos:
+            self.summary_note = "the footer is damaged"
+            return 0, []
+        verified = False
+        if crc:
+            got = zlib.crc32(self.buf.read(start, footer_pos + mr.FOOTER_SIZE - 4 - start))
+            if got != crc:
+                self.summary_note = "the summary is damaged (CRC); read by scanning the data"
+                return 0, []
+            verified = True
+        chunks = []
+        try:
+            for op, body, length in mr.iter_records(self.buf, start, footer_pos):
+                if verified and op == mr.OP_SCHEMA:
+                    self.on_schema(self.buf.read(body, length))
+                elif verified and op == mr.OP_CHANNEL:
+                    self.summary_channels.append(self.buf.read(body, length))
+                elif op == mr.OP_STATISTICS:
+                    counts = mr.parse_statistics(self.buf.read(body, length))
+                    if verified or all(v <= size for v in counts.values()):
+                        self.capacity = counts
+                elif op == mr.OP_CHUNK_INDEX:
+                    off, ln = mr.parse_chunk_index(self.buf.read(body, length))
+                    if len(mr.MAGIC) < off and off + ln <= start:
+                        chunks.append((off, ln))
+        except (mr.Truncated, struct.error, ValueError):
+            self.summary_note = "the summary is damaged; read by scanning the data"
+            self.capacity = {}
+            return start, []
+        return start, chunks
+
+    # ------------------------------------------------------------------ 3: records
     def on_schema(self, body) -> None:
         s = mr.parse_schema(body)
         self.schemas[s.id] = s
@@ -131,7 +298,14 @@ class _Reader:
                 f"{self.path.name}: channel {c.topic} has encoding {c.message_encoding!r} with a "
                 f"{schema.encoding!r} schema, not cdr/ros2msg: it was not written by imucal"
             )
-        self.fixed[c.id] = (dtype, _Sink(spec, self.capacity.get(c.id)))
+        self.fixed[c.id] = (dtype, _Sink(spec, self.capacity_for(c.id, dtype)))
+
+    def capacity_for(self, cid: int, dtype: np.dtype) -> int | None:
+        """Preallocation for a channel: the summary's count, bounded by what the chunks can
+        hold (a damaged count never allocates more than the file could carry)."""
+        bound = sum(self.chunk_sizes) // dtype.itemsize
+        stat = self.capacity.get(cid)
+        return bound if stat is None else min(stat, bound)
 
     def on_message_bytes(self, buf, body: int, length: int) -> None:
         """One message record handled alone (unchunked, or not in a run)."""
@@ -147,38 +321,40 @@ class _Reader:
                     f"{length - _MSG_HEAD} bytes, expected {dtype['payload'].itemsize}: "
                     "wrong schema"
                 )
-            rec = np.frombuffer(bytes(buf[body - _HEAD : body + length]), dtype)
-            sink.add(extract_fields(rec, sink.spec))
+            sink.add(np.frombuffer(bytes(buf[body - _HEAD : body + length]), dtype))
         elif cid in self.channels and self.channels[cid].topic == ss.POSE_TOPIC:
-            if self.channels[cid].message_encoding == "cdr":
-                d = ss.decode_pose(bytes(data))
-            else:  # sessions written before poses were CDR (docs/session-format.md)
-                d = json.loads(bytes(data))
-            self.poses.append(Pose(**{k: d[k] for k in
-                                      ("pose", "start_counter", "stop_counter", "label",
-                                       "expected_up") if k in d}))
+            try:
+                if self.channels[cid].message_encoding == "cdr":
+                    d = ss.decode_pose(bytes(data))
+                else:  # sessions written before poses were CDR (docs/session-format.md)
+                    d = json.loads(bytes(data))
+                self.poses.append(Pose(**{k: d[k] for k in
+                                          ("pose", "start_counter", "stop_counter", "label",
+                                           "expected_up") if k in d}))
+            except (ValueError, TypeError, KeyError, struct.error, UnicodeDecodeError):
+                self.notes.append("a damaged pose annotation was skipped")
 
     def prepare_chunk(self, body: int, length: int, specs: dict,
                       ) -> tuple[list[ChunkItem] | None, bytes]:
-        """Read, decompress and parse one chunk on a worker thread (pread, the codecs and
-        numpy's copies drop the GIL). Returns its items (None when the chunk defines schemas
-        or channels and must be walked in order on the main thread) and its bytes."""
+        """Read, decompress, check and parse one chunk on a worker thread (pread, the codecs,
+        the CRC and numpy drop the GIL). Returns (items or None, data) — None when the chunk
+        defines schemas or channels and must be walked in order on the main thread."""
         data = self.decompress_chunk(body, length)
         return parse_chunk_records(data, specs), data
 
     def decompress_chunk(self, body: int, length: int) -> bytes:
         ch = mr.parse_chunk(self.buf.read(body, length))
-        self.compressions.add(ch.compression)
         try:
             data = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
         except ValueError as exc:
-            raise ImucalError(f"{self.path.name}: {exc}") from None
+            raise _Corrupt(str(exc)) from None
         except Exception as exc:  # corrupt compressed data
             raise _Corrupt(f"chunk does not decompress ({exc})") from None
         if len(data) != ch.uncompressed_size:
             raise _Corrupt("chunk is shorter than it declares")
-        if self.verify and ch.crc and zlib.crc32(data) != ch.crc:
+        if ch.crc and zlib.crc32(data) != ch.crc:
             raise _Corrupt("chunk fails its CRC check")
+        self.compressions.add(ch.compression)
         return data
 
     def specs(self) -> dict:
@@ -191,31 +367,39 @@ class _Reader:
             else:
                 self.fixed[cid][1].add(value)
 
-    def top_level(self) -> list[tuple[int, int, int]]:
-        """All complete top-level records up to DataEnd/Footer; notes truncation."""
-        items = []
-        try:
-            for op, body, length in mr.iter_records(self.buf, len(mr.MAGIC)):
-                if op in (mr.OP_DATA_END, mr.OP_FOOTER):
-                    return items
-                items.append((op, body, length))
-            self.truncated = True
-            self.problem = "the file has no summary or footer (the recording was not closed)"
-        except mr.Truncated as t:
-            self.truncated, self.recovered = True, t.offset
-            self.problem = f"the file is cut short at byte {t.offset}"
-        return items
-
     def read(self) -> None:
-        self.read_capacity()
+        summary_start, indexed = self.read_summary()
+        limit = self.buf.size
+        if summary_start:
+            limit = summary_start
+        items = self.walk(limit, summary_start)
+        seen = {body - _HEAD for op, body, _ in items if op == mr.OP_CHUNK}
+        for off, ln in indexed:  # chunks the walk skipped as damaged but the index knows
+            if off not in seen and ln > _HEAD:
+                head = self.buf.read(off, min(_HEAD + 64, ln))
+                if self.chunk_header_ok(off, head, off + ln) == ln - _HEAD:
+                    items.append((mr.OP_CHUNK, off + _HEAD, ln - _HEAD))
+                    self.damaged = [d for d in self.damaged if not d[0] <= off < d[0] + d[1]]
+        items.sort(key=lambda it: it[1])
+        self.chunk_sizes = [self.uncompressed_size(body) for op, body, _ in items
+                            if op == mr.OP_CHUNK]
+        if self.summary_channels:  # verified: these are sound, the data's copies may not be
+            items = [it for it in items if it[0] not in (mr.OP_SCHEMA, mr.OP_CHANNEL)]
+            for body in self.summary_channels:
+                self.on_channel(body)
+        self.process(items)
+
+    def uncompressed_size(self, body: int) -> int:
+        return int(mr._U64.unpack_from(self.buf.read(body + 16, 8), 0)[0])
+
+    def process(self, items: list[tuple[int, int, int]]) -> None:
         buf = self.buf
-        records = self.top_level()
-        chunks = [(body, length) for op, body, length in records if op == mr.OP_CHUNK]
+        chunks = [(body, length) for op, body, length in items if op == mr.OP_CHUNK]
         pending: dict[int, Future] = {}
         next_chunk = 0
         done_chunk = 0
         with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
-            for op, body, length in records:
+            for op, body, length in items:
                 pos = body - _HEAD
                 try:
                     if op == mr.OP_CHUNK:
@@ -224,11 +408,12 @@ class _Reader:
                             pending[next_chunk] = pool.submit(self.prepare_chunk, b, n,
                                                               self.specs())
                             next_chunk += 1
-                        chunk_items, data = pending.pop(done_chunk).result()
+                        future = pending.pop(done_chunk)
                         done_chunk += 1
-                        if chunk_items is None:
-                            chunk_items = parse_chunk_records(data, self.specs(), self)
-                        self.apply(chunk_items or [])
+                        parsed, data = future.result()
+                        if parsed is None:
+                            parsed = parse_chunk_records(data, self.specs(), self)
+                        self.apply(parsed or [])
                     elif op == mr.OP_MESSAGE:
                         self.on_message_bytes(buf.read(pos, length + _HEAD), _HEAD, length)
                     elif op == mr.OP_SCHEMA:
@@ -239,17 +424,45 @@ class _Reader:
                         name, values = mr.parse_metadata(buf.read(body, length))
                         self.metadata[name] = values
                 except _Corrupt as c:
-                    self.truncated, self.recovered = True, pos
-                    self.problem = f"the record at byte {pos} is damaged: {c}"
-                    break
+                    self.damaged.append((pos, length + _HEAD, str(c)))
                 except (struct.error, ValueError, UnicodeDecodeError, KeyError, TypeError) as exc:
-                    self.truncated, self.recovered = True, pos
-                    self.problem = f"the record at byte {pos} is malformed ({type(exc).__name__})"
-                    break
+                    self.damaged.append((pos, length + _HEAD, f"malformed ({type(exc).__name__})"))
             for f in pending.values():
                 f.cancel()
 
+    # ------------------------------------------------------------------ the verdict
+    @property
+    def truncated(self) -> bool:
+        return bool(self.cut_at is not None or self.damaged or self.unclosed
+                    or self.summary_note)
 
+    @property
+    def recovered(self) -> int:
+        end = self.buf.size if self.cut_at is None else self.cut_at
+        return max(0, end - sum(n for _, n, _ in self.damaged))
+
+    @property
+    def problem(self) -> str:
+        parts = []
+        if self.damaged:
+            first = self.damaged[0]
+            k = len(self.damaged)
+            parts.append(f"{k} damaged record{'s' if k > 1 else ''} skipped (the record at byte "
+                         f"{first[0]}: {first[2]})")
+        if self.cut_at is not None:
+            parts.append(f"the file is cut short at byte {self.cut_at}")
+        elif self.unclosed:
+            parts.append("the file has no summary or footer (the recording was not closed)")
+        if self.summary_note and not (self.unclosed or self.cut_at is not None):
+            parts.append(self.summary_note)
+        return "; ".join(parts)
+
+
+_CHUNK_NAME = mr.RECORD_HEADER_SIZE + 8 + 8 + 8 + 4 + 4
+"""Where a chunk record's compression name starts: after the record header, start and end
+time, uncompressed size, CRC and the name's length."""
+_CHUNK_LEN = struct.Struct("<Q16xQ4xI")
+"""From a chunk record's byte 1: record length, uncompressed size, compression name length."""
 _WORKERS = 2
 _AHEAD = 4
 """Chunks decompressed ahead of the one being copied out (bounds the memory in flight)."""
@@ -265,24 +478,24 @@ def extract_fields(records: np.ndarray, spec: dict) -> dict[str, np.ndarray]:
     return {f: (records[f] if f == "log_time" else payload[f]).copy() for f in spec}
 
 
-def take_run(data: bytes, pos: int, cid: int, dtype: np.dtype, spec: dict):
+def take_run(data: bytes, pos: int, cid: int, dtype: np.dtype):
     """The longest run of same-channel fixed-size records from ``pos``, viewed with numpy:
-    returns (its length in bytes, its fields)."""
+    returns (its length in bytes, the records, a view into ``data``)."""
     n = (len(data) - pos) // dtype.itemsize
     rec = np.frombuffer(data, dtype, count=n, offset=pos)
     ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == dtype.itemsize - _HEAD)
     ok &= rec["channel_id"] == cid
     k = n if ok.all() else int(np.argmin(ok))
     run = rec[:k]
-    if run["payload"]["encap"][0] != ss.CDR_LE_HEADER:
+    if not np.all(run["payload"]["encap"] == ss.CDR_LE_HEADER):
         raise ImucalError("messages are not little-endian plain CDR: not written by imucal")
-    return k * dtype.itemsize, extract_fields(run, spec)
+    return k * dtype.itemsize, run
 
 
 def parse_chunk_records(data: bytes, specs: dict, reader: _Reader | None = None,
                         ) -> list[ChunkItem] | None:
-    """Split a decompressed chunk into items: (channel id, fields) for runs of fixed-size
-    messages of known channels, (None, record bytes) for any other message.
+    """Split a decompressed chunk into items: (channel id, records) for runs of fixed-size
+    messages of known channels (views into ``data``), (None, record bytes) for any other message.
 
     A schema or channel record inside the chunk changes how the rest must be read: without a
     ``reader`` to register it with, returns None; with one, registers it and goes on."""
@@ -299,8 +512,8 @@ def parse_chunk_records(data: bytes, specs: dict, reader: _Reader | None = None,
             cid = struct.unpack_from("<H", data, body)[0]
             fixed = specs.get(cid)
             if fixed is not None and length == fixed[0].itemsize - _HEAD:
-                size, fields = take_run(data, pos, cid, *fixed)
-                items.append((cid, fields))
+                size, run = take_run(data, pos, cid, fixed[0])
+                items.append((cid, run))
                 pos += size
                 continue
             items.append((None, data[pos : body + length]))
@@ -333,18 +546,25 @@ def _open_file(path: Path) -> mr.PreadFile:
     return mr.PreadFile(path)
 
 
-def read_session(path: str | Path, *, warn: bool = True, verify: bool = False) -> Session:
-    """Load a session file. Raises ImucalError for files that are not imucal sessions; loads a
-    truncated file up to its last complete chunk, warning (``ImucalWarning``) when ``warn``.
-    ``verify`` checks every chunk's CRC (a damaged chunk then ends the readable part)."""
+def read_session(path: str | Path, *, warn: bool = True, verify: bool = True) -> Session:
+    """Load a session file. Raises ImucalError for files that are not imucal sessions.
+
+    Every chunk's CRC is checked; a damaged chunk (or record) is skipped, never returned as
+    data, and the rest of the file is read. A truncated file is loaded up to its last complete
+    chunk. Either way the session is marked ``truncated`` with the reason, and a warning
+    (``ImucalWarning``) is issued when ``warn``. ``verify`` is kept for callers of the old
+    signature: checking is always on."""
+    del verify
     path = Path(path)
     src = _open_file(path)
     try:
-        reader = _Reader(src, path, verify)
+        reader = _Reader(src, path)
         reader.read()
         session = _assemble(reader, path, src.size)
     finally:
         src.close()
+    if reader.notes and warn:
+        warnings.warn(f"{path.name}: {'; '.join(reader.notes)}", ImucalWarning, stacklevel=2)
     if session.truncated and warn:
         warnings.warn(
             f"{path.name}: {truncation_reason(session)}; recovered {session.samples} samples "
@@ -363,8 +583,41 @@ def truncation_reason(session: Session) -> str:
     return session.truncation or "the file is truncated"
 
 
+def _config(r: _Reader, path: Path) -> SensorConfig:
+    """The sensor configuration; ranges that are not the chip's are a damaged record (the
+    counts cannot be converted without them), not a default to fall back to."""
+    from imucal import mpu6050
+
+    values = r.metadata.get(ss.CONFIG_METADATA, {})
+    cfg = SensorConfig.from_metadata(values)
+    for key, allowed in (("accel_range_g", mpu6050.ACCEL_RANGES),
+                         ("gyro_range_dps", mpu6050.GYRO_RANGES)):
+        if key in values and (values[key].strip() not in {str(a) for a in allowed}):
+            raise ImucalError(
+                f"{path.name}: its configuration says {key} = {values[key]!r}, not one of "
+                f"{', '.join(map(str, allowed))}: the metadata record is damaged, so the raw "
+                "counts cannot be converted")
+    return cfg
+
+
+def _truth_params(r: _Reader) -> dict | None:
+    if ss.TRUTH_METADATA not in r.metadata:
+        return None
+    out = {}
+    for k, v in r.metadata[ss.TRUTH_METADATA].items():
+        try:
+            out[k] = json.loads(v)
+        except ValueError:
+            r.notes.append(f"the truth value {k!r} is damaged (not JSON) and was left out")
+    return out
+
+
 def _assemble(r: _Reader, path: Path, size: int) -> Session:
     sample_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.SAMPLE_RECORD]
+    if not sample_ids and r.truncated:
+        raise ImucalError(
+            f"{path.name}: {r.problem or 'the file is damaged'}, before any samples: nothing "
+            "to recover (the recording stopped while its header was written)")
     if not sample_ids:
         topics = sorted({c.topic for c in r.channels.values()})
         if ss.SAMPLE_TOPIC in topics:
@@ -386,9 +639,8 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         t = r.fixed[truth_ids[0]][1].result()
         if len(t["counter"]):
             truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"])
-    truth_params = None
-    if ss.TRUTH_METADATA in r.metadata:
-        truth_params = {k: json.loads(v) for k, v in r.metadata[ss.TRUTH_METADATA].items()}
+    truth_params = _truth_params(r)
+    config = _config(r, path)
     metadata = dict(r.metadata)
     channels = []
     for c in sorted(r.channels.values(), key=lambda c: c.id):
@@ -401,7 +653,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         channels.append({"topic": c.topic, "schema": schema.name if schema else "",
                          "encoding": c.message_encoding, "messages": count})
     return Session(
-        config=SensorConfig.from_metadata(r.metadata.get(ss.CONFIG_METADATA, {})),
+        config=config,
         raw=s["raw"],
         counter=s["counter"],
         device_time_us=s["device_time_us"],

@@ -311,8 +311,21 @@ class PreadFile:
         return self.size
 
 
-def parse_footer(src: PreadFile) -> tuple[int, int] | None:
-    """(summary_start, summary_offset_start) if the file ends with a valid footer and magic."""
+def parse_header(body) -> tuple[str, str]:
+    """(profile, library) of a Header record."""
+    c = Cursor(body)
+    return c.str(), c.str()
+
+
+def parse_chunk_index(body) -> tuple[int, int]:
+    """(chunk record offset, chunk record length) of a ChunkIndex record."""
+    _start, _end, offset, length = struct.unpack_from("<QQQQ", body, 0)
+    return offset, length
+
+
+def parse_footer(src: PreadFile) -> tuple[int, int, int] | None:
+    """(summary_start, summary_offset_start, summary_crc) if the file ends with a valid footer
+    and magic."""
     n = src.size
     if n < len(MAGIC) * 2 + FOOTER_SIZE:
         return None
@@ -322,8 +335,8 @@ def parse_footer(src: PreadFile) -> tuple[int, int] | None:
     op, length = _REC_HEAD.unpack_from(tail, 0)
     if op != OP_FOOTER or length != FOOTER_SIZE - 9:
         return None
-    start, offset_start, _crc = struct.unpack_from("<QQI", tail, 9)
-    return start, offset_start
+    start, offset_start, crc = struct.unpack_from("<QQI", tail, 9)
+    return start, offset_start, crc
 
 
 def iter_records(src: PreadFile, pos: int, end: int | None = None) -> Iterator[tuple[int, int, int]]:

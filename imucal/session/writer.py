@@ -35,6 +35,11 @@ class SessionWriter:
     ``ros_imu`` also writes every sample as a standard ``sensor_msgs/msg/Imu`` in SI on
     ``/imu/data`` (nominal sensitivities, sensor frame), for ROS tools (docs/session-format.md).
     Use as a context manager, or call :meth:`close`.
+
+    The file is held under an exclusive lock (``flock``) while it is written, so two writers
+    never interleave in one file; ``exclusive`` also refuses a file that already exists (a
+    capture never replaces a recording). The summary carries its CRC in the footer, so a reader
+    can tell a damaged summary from a sound one.
     """
 
     def __init__(
@@ -47,12 +52,15 @@ class SessionWriter:
         ros_imu: bool = False,
         compression: str = DEFAULT_COMPRESSION,
         chunk_samples: int = DEFAULT_CHUNK_SAMPLES,
+        exclusive: bool = False,
     ) -> None:
         self.path = Path(path)
         self.compression = compression
         self.chunk_samples = int(chunk_samples)
-        self._f = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._f = _open_locked(self.path, exclusive)
         self._pos = 0
+        self._crc: int | None = None
+        """Running CRC-32 of the summary section while it is written."""
         self._chunk_indexes: list[bytes] = []
         self._metadata_index: list[bytes] = []
         self._counts: dict[int, int] = {}
@@ -191,6 +199,7 @@ class SessionWriter:
         self.flush()
         self._write(mr.data_end(0))
         summary_start = self._pos
+        self._crc = 0
         groups: list[tuple[int, list[bytes]]] = [
             (mr.OP_SCHEMA, self._schemas),
             (mr.OP_CHANNEL, self._channels),
@@ -209,7 +218,11 @@ class SessionWriter:
         offset_start = self._pos
         for r in offsets:
             self._write(r)
-        self._write(mr.footer(summary_start, offset_start, 0) + mr.MAGIC)
+        # the footer's CRC covers the summary, the summary offsets and the footer up to it
+        head = mr.footer(summary_start, offset_start, 0)[:-4]
+        crc = zlib.crc32(head, self._crc)
+        self._crc = None
+        self._write(mr.footer(summary_start, offset_start, crc) + mr.MAGIC)
         self._f.close()
         self._closed = True
 
@@ -229,6 +242,8 @@ class SessionWriter:
     def _write(self, data: bytes) -> None:
         self._f.write(data)
         self._pos += len(data)
+        if self._crc is not None:
+            self._crc = zlib.crc32(data, self._crc)
 
     def _write_metadata(self, name: str, values: dict[str, str]) -> None:
         rec = mr.metadata(name, values)
@@ -297,6 +312,29 @@ class SessionWriter:
             len(self._metadata_index), len(self._chunk_indexes), t0 or 0, t1 or 0,
             {k: v for k, v in sorted(self._counts.items())},
         )
+
+
+def _open_locked(path: Path, exclusive: bool):
+    """Open ``path`` for writing under an exclusive ``flock``, truncating it only once the lock
+    is held (so a second writer cannot destroy what the first one is writing)."""
+    import fcntl
+
+    from imucal.errors import ImucalError
+
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_EXCL if exclusive else 0)
+    try:
+        fd = os.open(path, flags, 0o644)
+    except FileExistsError:
+        raise ImucalError(f"{path} already exists; choose another name (a recording is never "
+                          "replaced)") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise ImucalError(f"{path} is being written by another imucal process; wait for it "
+                          "or choose another name") from None
+    os.ftruncate(fd, 0)
+    return os.fdopen(fd, "wb")
 
 
 def write_session(path: str | Path, session, compression: str = DEFAULT_COMPRESSION,
