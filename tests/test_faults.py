@@ -389,7 +389,10 @@ def test_damaged_metadata_is_a_clear_error_or_left_out(tmp_path):
     from imucal.session.writer import SessionWriter
 
     p = tmp_path / "range.mcap"
-    _small_session(p, config=SensorConfig(accel_range_g=3))
+    _small_session(p)
+    data = p.read_bytes()
+    key = b"accel_range_g" + (1).to_bytes(4, "little")
+    p.write_bytes(data.replace(key + b"2", key + b"3", 1))  # one flipped bit: "2" -> "3"
     with pytest.raises(ImucalError, match="accel_range_g = '3'"):
         read_session(p)
     p = tmp_path / "truth.mcap"

@@ -84,7 +84,7 @@ class _Sink:
 # any of these, then DataEnd). Anything else there means the record is damaged.
 _DATA_OPS = {mr.OP_SCHEMA, mr.OP_CHANNEL, mr.OP_MESSAGE, mr.OP_CHUNK, mr.OP_MESSAGE_INDEX,
              mr.OP_ATTACHMENT, mr.OP_METADATA, mr.OP_DATA_END}
-_AFTER_CHUNKS = {mr.OP_CHUNK, mr.OP_DATA_END}
+_AFTER_CHUNKS = {mr.OP_CHUNK, mr.OP_MESSAGE_INDEX, mr.OP_DATA_END}
 
 
 def _message_index_ok(head: bytes, length: int) -> bool:
