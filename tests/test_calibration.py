@@ -335,3 +335,28 @@ def test_simulated_defaults_are_accurate(tmp_path):
     assert np.abs(r.accel_bias - d.truth_params["accel_bias"]).max() < 0.015  # 1.5 mg
     assert np.abs(r.accel_scale - s_true).max() < 5e-4
     assert np.degrees(np.abs(r.accel_angles - a_true)).max() < 0.03
+
+
+def test_calibration_file_round_trip(tmp_path, multi_session):
+    """The calibration file module writes what calibrate found and reads back the same model;
+    a file without imucal's extra keys reads the same way."""
+    import json
+
+    from imucal.io import calibration_file as cf
+
+    r = calibrate(load_imu(multi_session))
+    cal = r.calibration()
+    path = tmp_path / "cal.json"
+    cf.write_calibration(path, cal)
+    back = cf.read_calibration(path)
+    for name in ("accel_bias", "accel_matrix", "gyro_bias", "gyro_matrix"):
+        assert np.array_equal(getattr(back, name), getattr(r, name)), name
+    assert back.gravity == r.gravity
+    obj = json.loads(path.read_text())
+    assert obj == {**r.to_json(), "created": obj["created"]}
+    assert obj["poses"] == len(r.intervals) and obj["accel"]["residual_rms"] == r.residual_after
+    core = cf.Calibration(back.accel_bias, back.accel_matrix, back.gyro_bias, back.gyro_matrix,
+                          back.gravity)
+    cf.write_calibration(tmp_path / "core.json", core)
+    again = cf.read_calibration(tmp_path / "core.json")
+    assert np.array_equal(again.accel_matrix, r.accel_matrix) and again.gravity == r.gravity

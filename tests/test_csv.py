@@ -113,3 +113,20 @@ def test_reference_csv_checks_norm(tmp_path):
     p = write(tmp_path / "r.csv", "t,qw,qx,qy,qz\n0,1,0,0,0\n0.01,0.5,0,0,0\n")
     with pytest.raises(ImucalError, match="line 3: quaternion norm"):
         read_reference_csv(p)
+
+
+def test_attitude_csv_round_trip(tmp_path):
+    from imucal.algo import quaternion as quat
+    from imucal.io.attitude_csv import COLUMNS, read_attitude_csv, write_attitude_csv
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.004, 0.006, 200))
+    q = quat.normalize(rng.normal(size=(200, 4)))
+    p = tmp_path / "att.csv"
+    write_attitude_csv(p, t, q)
+    assert p.read_text().splitlines()[0] == ",".join(COLUMNS)
+    t2, q2 = read_attitude_csv(p)
+    assert np.allclose(t2, t, rtol=0, atol=5e-7)  # %.6f
+    assert np.allclose(q2, q, rtol=0, atol=1e-8)  # %.9g
+    with pytest.raises(ImucalError, match="attitude CSV lacks column"):
+        read_attitude_csv(write(tmp_path / "bad.csv", "t,roll_deg\n0,1\n"))

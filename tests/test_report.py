@@ -118,3 +118,22 @@ def test_user_text_is_escaped(tmp_path):
     run_cli("report", evil, "-o", out)
     html = out.read_text()
     assert "<script>alert" not in html and "&lt;script&gt;alert(1)&lt;!--" in html
+
+
+def test_report_shows_an_attitude_csv_from_fuse(tmp_path, flight_session):
+    """fuse -o writes the attitude CSV, report --attitude reads it back (one module owns the
+    format): the report's per-sample quaternions are the fused ones."""
+    from imucal.io.attitude_csv import read_attitude_csv
+    from imucal.io.imu_csv import read_reference_csv
+
+    att = tmp_path / "att.csv"
+    run_cli("fuse", flight_session, "--method", "complementary", "-o", att)
+    out = tmp_path / "r.csv"
+    run_cli("report", flight_session, "--attitude", att, "-o", out)
+    _, q_att = read_attitude_csv(att)
+    _, q_rep = read_reference_csv(out)
+    assert np.allclose(q_rep, q_att, atol=1e-6)  # t is written to the µs: slerp between
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(att.read_text().splitlines()[:50]) + "\n")
+    proc = run_cli("report", flight_session, "--attitude", short, "-o", out, check=False)
+    assert proc.returncode == 2 and "do not cover" in proc.stderr

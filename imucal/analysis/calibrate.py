@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from datetime import datetime, timezone
 
 import numpy as np
 
-from imucal import __version__, mpu6050
+from imucal import mpu6050
 from imucal.algo import gravity as grav
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
@@ -21,7 +20,8 @@ from imucal.algo import static_intervals as si
 from imucal.algo.clipped_stats import DEFAULT_CLIP, ClipSettings
 from imucal.algo.gyro_calibration import fit_gyro_rotations, gyro_bias
 from imucal.errors import ImucalError
-from imucal.io.calibration_file import FORMAT, MODEL
+from imucal.io import calibration_file
+from imucal.io.calibration_file import Calibration, CalibrationDetails, StillIntervalRecord
 from imucal.io.imu_data import ImuData
 
 METHODS = ("auto", "six", "multi")
@@ -146,59 +146,37 @@ class CalibrationResult:
     source: str
     multi_fit: mp.MultiPositionFit | None = None
 
+    def calibration(self) -> Calibration:
+        """The result as the calibration file holds it (:mod:`imucal.io.calibration_file`)."""
+        details = CalibrationDetails(
+            gravity_source=self.gravity_source,
+            accel_residual_rms_mps2=self.residual_after,
+            accel_residual_rms_before_mps2=self.residual_before,
+            accel_sigma=self.accel_sigma,
+            accel_scale=self.accel_scale,
+            accel_angles_rad=self.accel_angles,
+            accel_method=self.method,
+            accel_cost=self.cost,
+            gyro_bias_sigma_rads=self.gyro_bias_sigma,
+            gyro_matrix_sigma=self.gyro_matrix_sigma,
+            gyro_method=self.gyro_method,
+            earth_rate_removed=self.earth_rate,
+            gyro_rotation_residual_rms_rads=self.gyro_residual,
+            samples=self.samples_used,
+            interval_source=self.interval_source,
+            threshold_multiplier=self.multiplier,
+            intervals=tuple(StillIntervalRecord(iv.start, iv.stop, iv.label, iv.accel_mean)
+                            for iv in self.intervals),
+            temperature_c=self.temperature,
+            warnings=tuple(self.warnings),
+            source=self.source,
+        )
+        return Calibration(self.accel_bias, self.accel_matrix, self.gyro_bias, self.gyro_matrix,
+                           self.gravity, details)
+
     def to_json(self) -> dict:
-        """The calibration file object (docs/conventions.md §3) with imucal's extra keys."""
-        s = self.accel_sigma
-
-        def sig(i):
-            return None if s is None else s[i].tolist()
-
-        gyro_scale = np.linalg.norm(np.linalg.inv(self.gyro_matrix), axis=1)
-        return {
-            "format": FORMAT,
-            "model": MODEL,
-            "gravity": self.gravity,
-            "gravity_source": self.gravity_source,
-            "accel": {
-                "bias": self.accel_bias.tolist(),
-                "matrix": self.accel_matrix.tolist(),
-                "residual_rms": self.residual_after,
-                "residual_rms_before": self.residual_before,
-                "bias_sigma": sig(slice(0, 3)),
-                "scale": self.accel_scale.tolist(),
-                "scale_sigma": sig(slice(3, 6)),
-                "angles_deg": np.degrees(self.accel_angles).tolist(),
-                "angles_sigma_deg": None if s is None else np.degrees(s[6:9]).tolist(),
-                "angles_names": ["alpha_yz", "alpha_zy", "alpha_zx"],
-                "method": self.method,
-                "cost": self.cost,
-            },
-            "gyro": {
-                "bias": self.gyro_bias.tolist(),
-                "matrix": self.gyro_matrix.tolist(),
-                "bias_sigma": self.gyro_bias_sigma.tolist(),
-                "matrix_sigma": None if self.gyro_matrix_sigma is None
-                else self.gyro_matrix_sigma.reshape(3, 3).tolist(),
-                "scale": gyro_scale.tolist(),
-                "method": self.gyro_method,
-                "earth_rate_removed": self.earth_rate,
-                "rotation_residual_rms": self.gyro_residual,
-            },
-            "poses": len(self.intervals),
-            "samples": self.samples_used,
-            "static_intervals": {
-                "source": self.interval_source,
-                "threshold_multiplier": self.multiplier,
-                "intervals": [{"start": iv.start, "end": iv.stop - 1, "samples": iv.samples,
-                               "label": iv.label, "mean": iv.accel_mean.tolist()}
-                              for iv in self.intervals],
-            },
-            "temperature_c": self.temperature,
-            "warnings": self.warnings,
-            "source": self.source,
-            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "imucal_version": __version__,
-        }
+        """The calibration file object (docs/conventions.md §3.3) with imucal's extra keys."""
+        return calibration_file.to_json(self.calibration())
 
 
 def resolve_gravity(settings: CalibrationSettings) -> tuple[float, str]:

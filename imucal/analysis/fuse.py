@@ -140,6 +140,15 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
     return q
 
 
+def attitude_on(data: ImuData, t_att: np.ndarray, q_att: np.ndarray, name: str) -> FuseResult:
+    """An attitude computed elsewhere (an attitude CSV) on the data's samples (slerp); refused
+    when its times do not cover the data's."""
+    q = reference_on(data, t_att, q_att)
+    if q is None or np.isnan(q).any():
+        raise ImucalError(f"{name}: its times do not cover the session's")
+    return FuseResult("attitude file", q, None)
+
+
 def inclination_errors_deg(q: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     return np.degrees(quat.inclination_error(q, q_true))
 

@@ -51,9 +51,10 @@ def report_cmd(
     Sections appear when their data exist: session summary and gaps, raw time series, static
     intervals and pose norms, calibration with 1σ, Allan deviation and noise, drift over time
     and temperature, attitude against the reference, and the gain sweep."""
-    from imucal.analysis.fuse import FuseResult
+    from imucal.analysis.fuse import attitude_on
     from imucal.analysis.info import describe
     from imucal.commands.common import load_input, load_reference
+    from imucal.io.attitude_csv import read_attitude_csv
     from imucal.io.calibration_file import read_calibration
     from imucal.io.output import atomic_output, check_outputs
     from imucal.report.html_report import Report
@@ -78,7 +79,7 @@ def report_cmd(
     q_true = load_reference(raw, reference)
     att = None
     if attitude is not None:
-        att = FuseResult("attitude file", _read_attitude(attitude, raw), None)
+        att = attitude_on(raw, *read_attitude_csv(attitude), attitude.name)
     info = describe(session) if session.suffix.lower() == ".mcap" else None
     content = analyse(raw, info=info, calibration=cal, attitude=att, method=method,
                       q_true=q_true)
@@ -98,25 +99,6 @@ def report_cmd(
         console.print(f"  note: no calibration section: {content.calibration_note}")
 
 
-def _read_attitude(path: Path, raw):
-    import numpy as np
-    import pandas as pd
-
-    from imucal.analysis.fuse import reference_on
-
-    try:
-        df = pd.read_csv(path)
-    except Exception as exc:  # noqa: BLE001
-        raise ImucalError(f"{path.name}: not a readable attitude CSV ({exc})") from None
-    need = ["t", "qw", "qx", "qy", "qz"]
-    if any(c not in df.columns for c in need):
-        raise ImucalError(f"{path.name}: an attitude CSV needs the columns {', '.join(need)}")
-    q = reference_on(raw, df["t"].to_numpy(float), df[need[1:]].to_numpy(float))
-    if np.isnan(q).any():
-        raise ImucalError(f"{path.name}: its times do not cover the session's")
-    return q
-
-
 def demo_cmd(
     output: Annotated[Path, typer.Option("-o", "--output", help="Folder for the sessions and "
                                          "reports.")] = Path("imucal-demo"),
@@ -131,7 +113,7 @@ def demo_cmd(
     from imucal.analysis.drift import drift
     from imucal.analysis.fuse import fuse, inclination_rmse_deg, sweep
     from imucal.analysis.fuse_settings import ComplementaryFuse, SmootherFuse
-    from imucal.io.calibration_file import Calibration, apply_calibration, write_calibration
+    from imucal.io.calibration_file import apply_calibration, write_calibration
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.load import load_imu
     from imucal.report.html_report import Report
@@ -171,9 +153,8 @@ def demo_cmd(
         cal_data = load_imu(paths["calibration"])
         cal_result = calibrate(cal_data, CalibrationSettings(latitude_deg=50.45, height_m=180.0))
         cal_file = output / "cal.json"
-        write_calibration(cal_file, cal_result.to_json())
-        cal = Calibration(cal_result.accel_bias, cal_result.accel_matrix, cal_result.gyro_bias,
-                          cal_result.gyro_matrix, cal_result.gravity)
+        cal = cal_result.calibration()
+        write_calibration(cal_file, cal)
         step(4)
         # the same seed simulates the same unit: its calibration applies to all three sessions
         still_raw = load_imu(paths["still"])

@@ -1,21 +1,32 @@
-"""The attitude CSV (docs/conventions.md §3): t, roll_deg, pitch_deg, yaw_deg, qw, qx, qy, qz."""
+"""The attitude CSV (docs/conventions.md §3.5): t, roll_deg, pitch_deg, yaw_deg, qw, qx, qy, qz —
+written by ``imucal fuse -o``, read by ``imucal report --attitude``. This module owns the format,
+both ways."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from imucal.algo import quaternion as quat
+from imucal.io.imu_csv import read_reference_csv
 
 COLUMNS = ("t", "roll_deg", "pitch_deg", "yaw_deg", "qw", "qx", "qy", "qz")
 
 
 def write_attitude_csv(path: str | Path, t: np.ndarray, q: np.ndarray) -> None:
+    """Write the attitude at times ``t`` (s); the Euler columns (deg, ZYX) are derived from q."""
+    import pandas as pd
+
     r, p, y = quat.to_euler(q)
     cols = {"t": t, "roll_deg": np.degrees(r), "pitch_deg": np.degrees(p),
             "yaw_deg": np.degrees(y), "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]}
     out = pd.DataFrame({k: np.char.mod("%.6f" if k == "t" else "%.9g", v)
                         for k, v in cols.items()})
     out.to_csv(path, index=False)
+
+
+def read_attitude_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """t (s) and q (N×4, unit, scalar first) of an attitude CSV. The quaternion is the data;
+    the Euler columns are derived from it and not read (any other columns are ignored)."""
+    return read_reference_csv(path, what="attitude")

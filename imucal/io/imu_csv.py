@@ -172,10 +172,12 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
                    name=path.name, gaps=gaps)
 
 
-def read_reference_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """A reference (ground-truth) CSV: t (s) and q N×4 (scalar first, sensor→world)."""
+def read_reference_csv(path: str | Path, what: str = "reference",
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """A reference (ground-truth) CSV: t (s) and q N×4 (scalar first, sensor→world); other
+    columns are ignored. ``what`` names the kind of file in errors."""
     path = Path(path)
-    df, cols = _read_table(path, ("t", "qw", "qx", "qy", "qz"), "reference")
+    df, cols = _read_table(path, ("t", "qw", "qx", "qy", "qz"), what)
     t = _numeric(df, cols, "t", path)
     check_time(t, path)
     q = np.stack([_numeric(df, cols, c, path) for c in ("qw", "qx", "qy", "qz")], axis=-1)
