@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_cli
+from conftest import ROOT, SHARED_DATA, assert_one_line_error, run_cli
 
 from imucal.io.load import load_imu
 from imucal.session import schema as ss
@@ -133,3 +133,214 @@ def test_writer_message_indexes_cover_every_message(tmp_path):
         assert len(ci.message_index_offsets) == 1
         counted += (ci.message_index_length - 15) // 16
     assert counted == 251
+
+
+# ------------------------------------------------------------------ flight logs in
+FLIGHT = SHARED_DATA / "flight_logs"
+ULOGS = {"sample_log_small.ulg": 1298, "sample_logging_tagged_and_default_params.ulg": 2028,
+         "sample_appended_multiple.ulg": 2373}
+needs_data = pytest.mark.skipif(not FLIGHT.exists(), reason="needs ../shared/data/flight_logs")
+
+
+def _pyulog(path: Path, topic: str, multi_id: int = 0) -> dict:
+    from pyulog import ULog
+
+    return ULog(str(path), message_name_filter_list=[topic]).get_dataset(topic, multi_id).data
+
+
+@needs_data
+@pytest.mark.parametrize("name", sorted(ULOGS))
+def test_ulog_sensor_combined_counts_units_frame(name):
+    from imucal.logs import read_log
+
+    data = read_log(FLIGHT / name)
+    assert data.n == ULOGS[name] and data.log_info["source"]["topic"] == "sensor_combined"
+    d = _pyulog(FLIGHT / name, "sensor_combined")
+    frd_acc = np.stack([d[f"accelerometer_m_s2[{i}]"] for i in range(3)], axis=-1)
+    frd_gyr = np.stack([d[f"gyro_rad[{i}]"] for i in range(3)], axis=-1)
+    assert np.array_equal(data.accel, frd_acc * [1, -1, -1])  # FRD → sensor (x, −y, −z)
+    assert np.array_equal(data.gyro, frd_gyr * [1, -1, -1])
+    assert np.allclose(data.t, (d["timestamp"] - d["timestamp"][0]) * 1e-6, atol=1e-12)
+    assert data.log_info["t0_log_s"] == pytest.approx(d["timestamp"][0] * 1e-6)
+    assert 9.5 < np.median(data.accel[:, 2]) < 10.1  # resting level: +g on z, as imucal reads
+    assert "(x, −y, −z)" in data.log_info["frame"]
+    # gaps: every step longer than 1.5 median periods, with the samples it lost
+    dt = np.diff(data.t)
+    assert len(data.gaps) == int((dt > 1.5 * np.median(dt)).sum())
+
+
+@needs_data
+def test_ulog_instances_temperature_and_selection():
+    from imucal.logs import SourceSelection, read_log
+
+    path = FLIGHT / "sample_logging_tagged_and_default_params.ulg"
+    srcs = read_log(path).log_info["sources"]
+    per = [s for s in srcs if s["topic"] == "sensor_accel"]
+    assert [s["instance"] for s in per] == [0, 1, 2]
+    small = FLIGHT / "sample_log_small.ulg"
+    for inst in (0, 1, 2):
+        data = read_log(small, SourceSelection(imu=inst))
+        ref = _pyulog(small, "sensor_accel", inst)
+        assert data.n == 6 == len(ref["x"]) and data.temp is not None
+        assert np.array_equal(data.temp, ref["temperature"].astype(float))
+        assert np.array_equal(data.accel[:, 1], -ref["y"].astype(float))
+        assert data.log_info["source"]["instance"] == inst
+    by_topic = read_log(small, SourceSelection(topic="sensor_gyro", imu=2))
+    assert by_topic.log_info["source"]["instance"] == 2
+    default = read_log(small)  # the highest rate with accel and gyro: sensor_combined
+    assert default.log_info["source"]["topic"] == "sensor_combined"
+    assert default.temp is not None and 39 < default.temp.mean() < 42  # from the selected IMU
+
+
+@needs_data
+def test_dataflash_counts_temperatures_instances():
+    from pymavlink import DFReader
+
+    from imucal.logs import SourceSelection, read_log
+
+    path = FLIGHT / "test.BIN"
+    r = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    ref: dict[str, list] = {"IMU": [], "IMU2": []}
+    while (m := r.recv_match(type=["IMU", "IMU2"])) is not None:
+        ref[m.get_type()].append(m.to_dict())
+    for inst, name, temp in ((0, "IMU", 44.4), (1, "IMU2", 39.9)):
+        data = read_log(path, SourceSelection(imu=inst))
+        rows = ref[name]
+        assert data.n == len(rows) == 45
+        assert data.temp.mean() == pytest.approx(temp, abs=0.1)
+        acc = np.array([[m["AccX"], -m["AccY"], -m["AccZ"]] for m in rows])
+        gyr = np.array([[m["GyrX"], -m["GyrY"], -m["GyrZ"]] for m in rows])
+        assert np.allclose(data.accel, acc, rtol=1e-6) and np.allclose(data.gyro, gyr, rtol=1e-6)
+        t = np.array([m["TimeUS"] for m in rows]) * 1e-6
+        assert np.allclose(data.t, t - t[0]) and data.log_info["t0_log_s"] == pytest.approx(t[0])
+        assert data.log_info["source"]["names"] == [name]
+    by_name = read_log(path, SourceSelection(topic="IMU2"))
+    assert by_name.log_info["source"]["instance"] == 1
+    # a truncated AHR2 record at the end of this fixture is reported, not read
+    assert any("cut short" in w for w in read_log(path).log_info["warnings"])
+
+
+def test_euler_and_frame_conversions_are_the_conventions():
+    from imucal.algo import quaternion as quat
+    from imucal.logs.common import euler_deg_to_q, frd_ned_to_sensor_enu, frd_to_sensor
+
+    # level, nose north: FRD→NED is identity; the sensor's z (= −down) is world up, x north
+    q = frd_ned_to_sensor_enu(np.array([[1.0, 0, 0, 0]]))
+    assert np.allclose(quat.rotate(q, np.array([0, 0, 1.0])), [0, 0, 1])
+    assert np.allclose(quat.rotate(q, np.array([1.0, 0, 0])), [0, 1, 0])  # forward → north
+    # 30° right roll in FRD/NED (right wing down): in imucal's frame up is seen tilted so that
+    # the accelerometer (reading +g along up) gets a −y component, as (x, −y, −z) of FRD's
+    qf = euler_deg_to_q(np.array([30.0]), np.array([0.0]), np.array([0.0]))
+    up_sensor = quat.rotate_inverse(frd_ned_to_sensor_enu(qf), np.array([0, 0, 1.0]))
+    g_frd = quat.rotate_inverse(qf, np.array([0, 0, -9.81]))  # FRD accelerometer at rest
+    assert np.allclose(frd_to_sensor(g_frd)[0] / 9.81, up_sensor[0])
+    assert np.allclose(np.degrees(quat.to_euler(frd_ned_to_sensor_enu(qf))[0]), 30.0)
+
+
+@needs_data
+def test_dataflash_euler_matches_ahr2_quaternion():
+    from pymavlink import DFReader
+
+    from imucal.logs import dataflash
+    from imucal.logs.common import euler_deg_to_q
+
+    r = DFReader.DFReader_binary(str(FLIGHT / "test.BIN"), zero_time_base=False)
+    recs = dataflash._Records(r, [], [])
+    a = recs.get("AHR2")
+    q = np.stack([a["Q1"], a["Q2"], a["Q3"], a["Q4"]], axis=-1)
+    qe = euler_deg_to_q(a["Roll"], a["Pitch"], a["Yaw"])
+    dot = np.abs(np.sum(q * qe, axis=1)) / np.linalg.norm(q, axis=1)
+    assert len(dot) >= 20 and np.degrees(2 * np.arccos(np.clip(dot, 0, 1))).max() < 0.05
+
+
+@needs_data
+@pytest.mark.parametrize("name", [*sorted(ULOGS), "test.BIN"])
+def test_log_attitude_reference_agrees_with_gravity(name):
+    """The EKF's attitude, converted, puts world up where the accelerometer sees it."""
+    from imucal.algo import quaternion as quat
+    from imucal.logs import read_log
+
+    data = read_log(FLIGHT / name)
+    q = data.log_reference_q
+    ok = np.isfinite(q[:, 0])
+    assert ok.mean() > 0.9
+    up = quat.rotate_inverse(q[ok], np.array([0, 0, 1.0]))
+    a = data.accel[ok] / np.linalg.norm(data.accel[ok], axis=1)[:, None]
+    angle = np.degrees(np.arccos(np.clip(np.sum(up * a, axis=1), -1, 1)))
+    # PX4 logs rest or hover: within a degree; the ArduPlane log flies (its EKF sees the
+    # manoeuvre's acceleration): within 5°. A sign error in the conversion would give ≥ 2×roll.
+    limit = 5.0 if name.endswith(".BIN") else 1.0
+    assert np.median(angle) < limit
+
+
+@needs_data
+def test_fuse_on_a_log_against_its_ekf(tmp_path):
+    path = FLIGHT / "sample_logging_tagged_and_default_params.ulg"
+    out = json.loads(run_cli("fuse", path, "--method", "complementary", "--gain", "0.98",
+                             "--reference", "log", "--json").stdout)
+    assert out["samples"] == 2028 and out["inclination_rmse_deg"] < 1.0
+    sweep = json.loads(run_cli("sweep", path, "--gains", "0.5,0.9,0.98", "--reference", "log",
+                               "--json").stdout)
+    assert max(sweep["inclination_rmse_deg"]) < 2.0
+    csv = tmp_path / "log.csv"
+    run_cli("export", path, "-o", csv)
+    assert len(csv.read_text().splitlines()) == 2029
+    proc = run_cli("fuse", ROOT / "sample_logs" / "flight.mcap", "--reference", "log",
+                   check=False)
+    assert_one_line_error(proc, "--reference log")
+
+
+@needs_data
+def test_every_command_reads_a_log(tmp_path):
+    ulg = FLIGHT / "sample_logging_tagged_and_default_params.ulg"
+    appended = FLIGHT / "sample_appended_multiple.ulg"
+    drift = json.loads(run_cli("drift", appended, "--json").stdout)
+    assert drift["samples"] == 2373 and len(drift["gyro"]["mean"]) == 3
+    info = json.loads(run_cli("info", FLIGHT / "test.BIN", "--json").stdout)
+    assert info["samples"] == 45 and info["log"]["attitude"] == "ATT"
+    assert [(s["names"], s["samples"]) for s in info["log"]["sources"]] == \
+        [(["IMU"], 45), (["IMU2"], 45)]
+    run_cli("report", ulg, "-o", tmp_path / "r.html", "--reference", "log")
+    assert "attitude" in (tmp_path / "r.html").read_text().lower()
+
+
+@needs_data
+def test_damaged_logs(tmp_path):
+    raw = (FLIGHT / "sample_log_small.ulg").read_bytes()
+    cut = tmp_path / "cut.ulg"
+    cut.write_bytes(raw[: len(raw) * 6 // 10])
+    proc = run_cli("info", cut, "--json")
+    out = json.loads(proc.stdout)
+    assert 0 < out["samples"] < 1298 and out["truncated"] and "cut short" in proc.stderr
+    bad = bytearray(raw)
+    mid = len(raw) // 2
+    bad[mid : mid + 5000] = np.random.default_rng(1).integers(0, 256, 5000, np.uint8).tobytes()
+    (tmp_path / "bad.ulg").write_bytes(bytes(bad))
+    out = json.loads(run_cli("info", tmp_path / "bad.ulg", "--json").stdout)
+    assert 0 < out["samples"] < 1298 and out["truncated"]
+    head = tmp_path / "head.ulg"
+    head.write_bytes(raw[:3000])
+    assert_one_line_error(run_cli("info", head, check=False), "no IMU data", "it holds")
+    junk = tmp_path / "junk.ulg"
+    junk.write_bytes(b"ULog\x01\x12\x35" + b"\xff" * 100)
+    assert_one_line_error(run_cli("fuse", junk, check=False), "junk.ulg")
+
+    df = (FLIGHT / "test.BIN").read_bytes()
+    bad = bytearray(df)
+    bad[30000:31000] = np.random.default_rng(2).integers(0, 256, 1000, np.uint8).tobytes()
+    (tmp_path / "bad.BIN").write_bytes(bytes(bad))
+    proc = run_cli("info", tmp_path / "bad.BIN", "--json")
+    out = json.loads(proc.stdout)  # stdout stays one JSON object: pymavlink's chatter is caught
+    assert 0 < out["samples"] <= 45 and "damaged" in proc.stderr and "bad header" not in proc.stderr
+    first_imu = df.find(b"\xa3\x95" + bytes([_type_id(FLIGHT / "test.BIN", "IMU")]), 2000)
+    (tmp_path / "noimu.BIN").write_bytes(df[:first_imu])
+    assert_one_line_error(run_cli("drift", tmp_path / "noimu.BIN", check=False),
+                          "no IMU data", "PARM")
+    assert_one_line_error(run_cli("info", FLIGHT / "test.BIN", "--imu", "5", check=False),
+                          "--imu 5", "IMU2")
+
+
+def _type_id(path: Path, name: str) -> int:
+    from pymavlink import DFReader
+
+    return DFReader.DFReader_binary(str(path)).name_to_id[name]

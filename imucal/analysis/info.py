@@ -11,13 +11,29 @@ import numpy as np
 from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import from_session
 from imucal.io.load import is_session_file, load_imu
+from imucal.logs import log_kind
+from imucal.logs.common import SourceSelection
 from imucal.session.reader import read_session, truncation_reason
 
 
-def describe(path: str | Path, units: CsvUnits | None = None) -> dict:
-    """Summary of a session or CSV: samples, duration_s, rate_hz, dropped, source, and more."""
+def describe(path: str | Path, units: CsvUnits | None = None,
+             selection: SourceSelection | None = None) -> dict:
+    """Summary of a session, flight log or CSV: samples, duration_s, rate_hz, dropped, source,
+    and more; for a flight log also ``log`` (every IMU source with its rate, instance,
+    temperature, duration and gaps; the attitude topic; board and parameters) and ``notes``."""
     path = Path(path)
-    if path.suffix.lower() == ".mcap" or is_session_file(path):
+    if log_kind(path) is not None or (selection is not None and selection.topic not in
+                                      (None, "/imu/raw")):
+        data = load_imu(path, units, selection)
+        size = (sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) if path.is_dir()
+                else path.stat().st_size)
+        damaged = [n for n in data.notes if "damaged" in n or "corrupt" in n or "cut short" in n]
+        info = {"file": str(path), "format": data.log_info["format"], "file_bytes": size,
+                "truncated": bool(damaged), "truncation": "; ".join(damaged), "config": None,
+                "channels": [], "has_truth": False, "poses": 0, "log": data.log_info,
+                "has_log_attitude": data.log_reference_q is not None, "notes": data.notes,
+                "mean_rate_hz": (data.n - 1) / data.duration_s if data.duration_s else None}
+    elif path.suffix.lower() == ".mcap" or is_session_file(path):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             session = read_session(path)

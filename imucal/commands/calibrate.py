@@ -20,8 +20,10 @@ from imucal.commands.common import (
     AccelUnit,
     GyroRange,
     GyroUnit,
+    ImuInstance,
     InputPath,
     JsonFlag,
+    LogTopic,
     console,
     load_input,
     print_json,
@@ -79,6 +81,8 @@ def calibrate_cmd(
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
     gyro_range: GyroRange = GYRO_RANGE,
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
 ) -> None:
     """Calibrate the accelerometer (bias, scale, non-orthogonality) and the gyro (bias; scale
     and misalignment when the session has moves between poses).
@@ -100,7 +104,8 @@ def calibrate_cmd(
         selection=selection, samples_per_pose=samples_per_pose,
         use_annotations=not no_annotations,
     )
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range,
+                      imu=imu, topic=topic)
     result = calibrate(data, settings)
     obj = result.to_json()
     if export == "i2cdevlib":

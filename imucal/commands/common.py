@@ -24,8 +24,10 @@ err_console = Console(stderr=True, highlight=False)
 InputPath = Annotated[
     Path,
     typer.Argument(
-        help="A session .mcap (from `imucal capture` or `imucal simulate`) or a contract CSV "
-        "(header t,ax,ay,az,gx,gy,gz[,temp]; SI units unless --accel-unit/--gyro-unit say otherwise).",
+        help="A session .mcap (from `imucal capture` or `imucal simulate`), a flight log (PX4 "
+        ".ulg, ArduPilot .bin, a ROS 2 bag folder or .mcap with sensor_msgs/Imu; --imu/--topic "
+        "pick its IMU) or a contract CSV (header t,ax,ay,az,gx,gy,gz[,temp]; SI units unless "
+        "--accel-unit/--gyro-unit say otherwise).",
         show_default=False,
     ),
 ]
@@ -44,6 +46,18 @@ AccelRange = Annotated[
 GyroRange = Annotated[
     int, typer.Option("--gyro-range", help="Full-scale range (deg/s) for --gyro-unit counts: "
                       "250, 500, 1000 or 2000.", rich_help_panel="CSV input")
+]
+ImuInstance = Annotated[
+    int | None, typer.Option("--imu", help="Flight logs: the IMU instance to read (PX4 "
+                             "multi_id, ArduPilot IMU number, the n-th ROS Imu topic); default: "
+                             "the highest-rate source with accelerometer and gyro.",
+                             rich_help_panel="Flight logs", show_default=False)
+]
+LogTopic = Annotated[
+    str | None, typer.Option("--topic", help="Flight logs: the topic / message to read "
+                             "(sensor_combined, sensor_accel, sensor_accel_fifo, IMU, ACC, ISBH, "
+                             "a ROS topic such as /imu/data).", rich_help_panel="Flight logs",
+                             show_default=False)
 ]
 CalibrationPath = Annotated[
     Path | None,
@@ -69,18 +83,24 @@ GYRO_RANGE = DEFAULT_CSV_UNITS.gyro_range
 
 def load_input(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_UNIT,
                accel_range: int = ACCEL_RANGE, gyro_range: int = GYRO_RANGE,
-               calibration: Path | None = None) -> ImuData:
-    """Load a session or contract CSV with the shared unit options (and calibration)."""
+               calibration: Path | None = None, imu: int | None = None,
+               topic: str | None = None) -> ImuData:
+    """Load a session, flight log or contract CSV with the shared unit and source options (and
+    calibration); a flight log's damage (truncation, corrupt parts) is printed as warnings."""
     from imucal.io.imu_csv import CsvUnits
     from imucal.io.load import load_imu
+    from imucal.logs.common import SourceSelection
 
+    data = load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range),
+                    SourceSelection(imu=imu, topic=topic))
+    if data.log_info is not None:
+        for note in data.log_info["warnings"]:
+            warn(f"{path.name}: {note}")
     if calibration is not None:
         from imucal.io.calibration_file import apply_calibration, read_calibration
 
-        cal = read_calibration(calibration)
-        return apply_calibration(load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range,
-                                                         gyro_range)), cal)
-    return load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range))
+        return apply_calibration(data, read_calibration(calibration))
+    return data
 
 
 def print_json(obj) -> None:
@@ -111,12 +131,25 @@ def warn(message: str) -> None:
     err_console.print(f"[yellow]warning:[/] {message}", soft_wrap=True)
 
 
+LOG_REFERENCE = "log"
+"""``--reference log``: the flight log's own attitude estimate (ImuData.log_reference_q)."""
+
+
 def load_reference(data: ImuData, reference: Path | None):
     """Ground truth on the data's samples: a reference CSV (t, qw, qx, qy, qz) when given,
-    else the session's own truth (simulated sessions), else None."""
+    the flight log's own attitude for ``--reference log``, else the session's own truth
+    (simulated sessions), else None."""
     from imucal.analysis.fuse import reference_on
     from imucal.io.imu_csv import read_reference_csv
 
+    if reference is not None and str(reference) == LOG_REFERENCE:
+        if data.log_reference_q is None:
+            from imucal.errors import ImucalError
+
+            raise ImucalError(f"{data.name}: --reference log needs a flight log with its own "
+                              "attitude estimate (PX4 vehicle_attitude, ArduPilot ATT/AHR2, a ROS "
+                              "Imu orientation); this input has none")
+        return data.log_reference_q
     if reference is None:
         return reference_on(data)
     t_ref, q_ref = read_reference_csv(reference)

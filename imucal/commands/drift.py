@@ -19,8 +19,10 @@ from imucal.commands.common import (
     CalibrationPath,
     GyroRange,
     GyroUnit,
+    ImuInstance,
     InputPath,
     JsonFlag,
+    LogTopic,
     console,
     load_input,
     print_json,
@@ -49,6 +51,8 @@ def drift_cmd(
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
     gyro_range: GyroRange = GYRO_RANGE,
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
 ) -> None:
     """How much the gyro and accelerometer drift, and how noisy they are.
 
@@ -63,7 +67,8 @@ def drift_cmd(
 
     check_outputs({"--kalibr": kalibr}, [session, calibration])
     settings = DriftSettings(clip=ClipSettings(window, clip, basic), tau_spacing=tau)
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
+                      imu=imu, topic=topic)
     result = drift(data, settings)
     for w in result.warnings:
         warn(w)

@@ -18,7 +18,9 @@ from imucal.commands.common import (
     CalibrationPath,
     GyroRange,
     GyroUnit,
+    ImuInstance,
     InputPath,
+    LogTopic,
     console,
     load_input,
 )
@@ -37,6 +39,8 @@ def export_cmd(
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
     gyro_range: GyroRange = GYRO_RANGE,
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
     calibration: CalibrationPath = None,
 ) -> None:
     """Write a session's samples as a contract CSV in SI units.
@@ -48,7 +52,8 @@ def export_cmd(
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"-o": output, "--reference": reference}, [session, calibration])
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
+                      imu=imu, topic=topic)
     if reference is not None and data.truth_q is None:
         raise ImucalError(f"{session.name} has no ground truth; drop --reference")
     with atomic_output(output) as tmp:

@@ -20,8 +20,10 @@ from imucal.commands.common import (
     CalibrationPath,
     GyroRange,
     GyroUnit,
+    ImuInstance,
     InputPath,
     JsonFlag,
+    LogTopic,
     console,
     load_input,
     load_reference,
@@ -36,8 +38,9 @@ Method = Annotated[str, typer.Option(
     "estimation), vqf / vqf-offline (VQF, Laidig & Seel), smoother (offline, uses the whole "
     "recording: the most accurate).")]
 Reference = Annotated[Path | None, typer.Option(
-    "--reference", help="Ground truth CSV (t, qw, qx, qy, qz) to score against; simulated "
-    "sessions carry their own.", show_default=False)]
+    "--reference", help="Ground truth CSV (t, qw, qx, qy, qz) to score against, or `log`: a "
+    "flight log's own attitude (PX4 vehicle_attitude, ArduPilot ATT/AHR2); simulated sessions "
+    "carry their own.", show_default=False)]
 
 
 def fuse_cmd(
@@ -66,6 +69,8 @@ def fuse_cmd(
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
     gyro_range: GyroRange = GYRO_RANGE,
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
 ) -> None:
     """Reconstruct attitude (roll, pitch, yaw) from a recording.
 
@@ -87,7 +92,8 @@ def fuse_cmd(
     options = {"time_constant_s": time_constant} if time_constant is not None else {}
     settings = fuse_settings(method, gain=gain, order=order, form=form, tau_s=tau,
                              kinematics=kinematics, **options)
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
+                      imu=imu, topic=topic)
     result = fuse(data, settings)
     q_true = load_reference(data, reference)
     rmse = inclination_rmse_deg(result.q, q_true) if q_true is not None else None
@@ -174,6 +180,8 @@ def sweep_cmd(
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
     gyro_range: GyroRange = GYRO_RANGE,
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
 ) -> None:
     """Find a filter's best gain: the inclination RMSE over a grid of the filter's time
     constant (log-spaced, so a result transfers between sample rates), then refined around
@@ -185,7 +193,8 @@ def sweep_cmd(
     from imucal.analysis.fuse import parse_range, sweep
     from imucal.analysis.fuse_settings import CompensationFuse
 
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration)
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
+                      imu=imu, topic=topic)
     text = {"complementary": gains, "compensation": time_constants, "quaternion": taus}.get(
         method, gains)
     values = None if text is None else parse_range(text)

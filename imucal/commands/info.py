@@ -13,8 +13,10 @@ from imucal.commands.common import (
     AccelUnit,
     GyroRange,
     GyroUnit,
+    ImuInstance,
     InputPath,
     JsonFlag,
+    LogTopic,
     console,
     print_json,
     warn,
@@ -28,6 +30,8 @@ def info_cmd(
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
     gyro_range: GyroRange = GYRO_RANGE,
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
 ) -> None:
     """Summarise a session or CSV: samples, rate, gaps, configuration, truth, truncation.
 
@@ -35,9 +39,14 @@ def info_cmd(
     are, the sensor configuration, channels, ground truth, and whether the file was cut short."""
     from imucal.analysis.info import describe
     from imucal.io.imu_csv import CsvUnits
+    from imucal.logs.common import SourceSelection
 
-    info = describe(session, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range))
-    if info.get("truncated"):
+    info = describe(session, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range),
+                    SourceSelection(imu=imu, topic=topic))
+    if info.get("log") is not None:
+        for note in info["log"]["warnings"]:
+            warn(f"{session.name}: {note}")
+    elif info.get("truncated"):
         warn(f"{session.name} is truncated: {info['truncation']}; recovered "
              f"{info['samples']} samples ({info['recovered_bytes']} of {info['file_bytes']} "
              f"bytes). `imucal repair` writes a complete copy.")
@@ -79,12 +88,42 @@ def info_cmd(
                                            for c in info["channels"])))
     rows.append(("ground truth", "yes" if info["has_truth"] else "no"))
     rows.append(("pose annotations", str(info["poses"])))
+    log = info.get("log")
+    if log is not None:
+        rows.insert(2, ("frame", log["frame"]))
+        rows.insert(3, ("time base", f"{log['time_base']}; t = 0 at {log['t0_log_s']:.6f} s"))
+        if info.get("mean_rate_hz"):
+            rows.append(("mean rate", f"{info['mean_rate_hz']:.3f} Hz (samples / duration)"))
+        rows.append(("attitude", log["attitude"] or "none in the log"))
+        if "log_duration_s" in log["metadata"]:
+            rows.append(("log length", f"{float(log['metadata']['log_duration_s']):.1f} s"))
+        for key in ("sys_name", "ver_hw", "ver_sw", "firmware", "messages"):
+            if key in log["metadata"]:
+                rows.append((key, log["metadata"][key]))
+        rows += [("note", n) for n in log["notes"]]
     if info["format"].startswith("imucal"):
         state = "[red]truncated[/]" if info["truncated"] else "complete"
         rows.append(("file", f"{info['file_bytes']:,} bytes, {info['compression'] or 'no'} "
                      f"compression, {state}"))
     for k, v in rows:
         t.add_row(k, str(v))
+    console.print(t)
+    if log is not None:
+        _print_sources(log)
+
+
+def _print_sources(log: dict) -> None:
+    t = Table(title="IMU sources (--topic / --imu select one; ◀ read)", title_justify="left")
+    for col in ("topic", "instance", "samples", "rate, Hz", "duration, s", "gaps",
+                "temperature", "device"):
+        t.add_column(col, justify="left" if col in ("topic", "device") else "right")
+    chosen = log["source"]
+    for s in log["sources"]:
+        mark = " ◀" if s == chosen else ""
+        t.add_row("+".join(s["names"]) + mark, "-" if s["instance"] is None else
+                  str(s["instance"]), str(s["samples"]), f"{s['rate_hz']:.1f}",
+                  f"{s['duration_s']:.2f}", str(s["gaps"]), "yes" if s["temperature"] else "no",
+                  s["device_id"] or "-")
     console.print(t)
 
 

@@ -18,7 +18,9 @@ from imucal.commands.common import (
     CalibrationPath,
     GyroRange,
     GyroUnit,
+    ImuInstance,
     InputPath,
+    LogTopic,
     console,
 )
 from imucal.errors import ImucalError
@@ -37,7 +39,8 @@ def report_cmd(
         help="Compute attitude with this fuse method (default: complementary, for recordings "
         "that move).", show_default=False)] = None,
     reference: Annotated[Path | None, typer.Option(
-        "--reference", help="Ground truth CSV (t, qw, qx, qy, qz).", show_default=False)] = None,
+        "--reference", help="Ground truth CSV (t, qw, qx, qy, qz), or `log`: a flight log's "
+        "own attitude estimate.", show_default=False)] = None,
     summary: Annotated[Path | None, typer.Option(
         "--summary", help="Also write the tables (calibration, noise, sweep) as CSV.",
         show_default=False)] = None,
@@ -45,6 +48,8 @@ def report_cmd(
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
     gyro_range: GyroRange = GYRO_RANGE,
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
 ) -> None:
     """Write a report of a recording: HTML with plots, or a CSV table.
 
@@ -74,7 +79,8 @@ def report_cmd(
         raise ImucalError("give --attitude or --method, not both")
     check_outputs({"-o": output, "--summary": summary},
                   [session, calibration, attitude, reference])
-    raw = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range)
+    raw = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range,
+                      imu=imu, topic=topic)
     cal = read_calibration(calibration) if calibration is not None else None
     q_true = load_reference(raw, reference)
     att = None

@@ -1,4 +1,5 @@
-"""One entry point for every analysis command: a session .mcap or a contract .csv → ImuData."""
+"""One entry point for every analysis command: a session .mcap, a contract .csv, or a flight log
+(PX4 .ulg, ArduPilot .bin, ROS 2 bag; imucal/logs/, docs/flight-logs.md) → ImuData."""
 
 from __future__ import annotations
 
@@ -8,7 +9,9 @@ from pathlib import Path
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
 from imucal.io.imu_data import ImuData, from_session
+from imucal.logs.common import DEFAULT_SELECTION, SourceSelection
 from imucal.session import records as mcap_records
+from imucal.session import schema as ss
 from imucal.session.reader import read_session
 
 
@@ -20,13 +23,26 @@ def is_session_file(path: Path) -> bool:
         return False
 
 
-def load_imu(path: str | Path, units: CsvUnits | None = None) -> ImuData:
-    """Load IMU data from a session (.mcap) or contract CSV; unit options apply to CSVs only."""
+def load_imu(path: str | Path, units: CsvUnits | None = None,
+             selection: SourceSelection | None = None) -> ImuData:
+    """Load IMU data by file type: a session (.mcap), a flight log or bag (``selection`` picks
+    its IMU source), or a contract CSV; unit options apply to CSVs only."""
+    from imucal.logs import log_kind, read_log
+
     path = Path(path)
     if not path.exists():
         raise ImucalError(f"{path}: no such file")
+    kind = log_kind(path)
+    sel = selection or DEFAULT_SELECTION
+    if kind is None and sel.topic not in (None, ss.SAMPLE_TOPIC) and is_session_file(path):
+        kind = "rosbag"  # e.g. --topic /imu/data of a session: read as ROS tools read it
+    if kind is not None:
+        return read_log(path, sel, kind)
     if path.is_dir():
-        raise ImucalError(f"{path}: is a directory; give a session .mcap or a contract .csv")
+        raise ImucalError(f"{path}: is a directory (and not a ROS 2 bag: no metadata.yaml); give "
+                          "a session .mcap, a flight log (.ulg, .bin) or a contract .csv")
+    if sel.imu not in (None, 0):
+        raise ImucalError(f"{path.name}: --imu {sel.imu}: an imucal session or CSV holds one IMU")
     if path.suffix.lower() == ".mcap" or is_session_file(path):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")

@@ -39,6 +39,7 @@ def analyse(raw, *, info=None, calibration=None, attitude=None, method: str | No
         sweep,
     )
     from imucal.analysis.fuse_settings import DEFAULT_FUSE, fuse_settings
+    from imucal.errors import ImucalError
     from imucal.io.calibration_file import apply_calibration
 
     def step(msg):
@@ -53,12 +54,16 @@ def analyse(raw, *, info=None, calibration=None, attitude=None, method: str | No
         content.calibration, content.calibration_note = builder.try_calibrate(raw)
     if still >= 0.97 and raw.n >= 1000:
         step("drift and Allan deviation")
-        content.drift = drift(data)
+        try:
+            content.drift = drift(data)
+        except ImucalError:
+            content.drift = None  # e.g. a flight log whose gaps leave no whole window
+
     moving = still < 0.97 and content.calibration is None
     if attitude is not None:
         content.fused.append((attitude, inclination_rmse_deg(attitude.q, q_true)
                               if q_true is not None else None))
-    elif method is not None or moving:
+    elif method is not None or moving or (q_true is not None and raw.log_info is not None):
         step("attitude")
         r = fuse(data, fuse_settings(method) if method is not None else DEFAULT_FUSE)
         content.fused.append((r, inclination_rmse_deg(r.q, q_true) if q_true is not None

@@ -1,0 +1,238 @@
+"""What the flight-log readers share: the list of IMU sources a log holds, choosing one, the
+FRD → sensor frame conversion, the log's attitude as a reference, and the step to ImuData.
+
+Frames (docs/conventions.md §2): PX4 and ArduPilot log in the FRD body frame (flat and level the
+accelerometer reads (0, 0, −g)); imucal's sensor frame reads +g on z, so vectors convert as
+(x, −y, −z). Their attitude rotates body FRD into NED; imucal's rotates sensor into ENU, so
+q_imucal = q(NED→ENU) ⊗ q(FRD→NED) ⊗ q(sensor→FRD).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from imucal.algo import quaternion as quat
+from imucal.errors import ImucalError
+
+FRD_TO_SENSOR = np.array([1.0, -1.0, -1.0])
+"""Per-axis signs taking FRD body-frame vectors into imucal's sensor frame."""
+FRD_FRAME_NOTE = ("FRD body frame converted to imucal's sensor frame as (x, −y, −z) "
+                  "(docs/conventions.md §2)")
+_H = math.sqrt(0.5)
+Q_SENSOR_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
+"""π about x: (x, y, z)_sensor → (x, −y, −z)_FRD (its own inverse)."""
+Q_NED_TO_ENU = np.array([0.0, _H, _H, 0.0])
+"""π about (1, 1, 0)/√2: (n, e, d) → (e, n, −d)."""
+
+GAP_FACTOR = 1.5
+"""A step longer than this many median sample periods is a gap (samples missing)."""
+
+
+@dataclass(frozen=True)
+class SourceSelection:
+    """Which IMU stream of a log to read: ``imu`` an instance number (0, 1, 2 …), ``topic`` a
+    topic / message name (``sensor_combined``, ``sensor_accel``, ``IMU``, ``ACC``, ``ISBH``,
+    ``/imu/data`` …). None picks the highest-rate source with both accelerometer and gyro."""
+
+    imu: int | None = None
+    topic: str | None = None
+
+
+DEFAULT_SELECTION = SourceSelection()
+
+
+@dataclass
+class Source:
+    """One IMU stream a log holds (as ``imucal info`` lists it)."""
+
+    topic: str
+    """The family: sensor_combined, sensor_accel, sensor_accel_fifo, IMU, ACC, ISBH, a ROS topic."""
+    instance: int | None
+    """Instance (PX4 multi_id, ArduPilot IMU number, ROS: order of the Imu topics); None for a
+    stream that is not one physical sensor (PX4 sensor_combined: the selected IMU)."""
+    samples: int
+    rate_hz: float
+    accel: bool
+    gyro: bool
+    temperature: bool
+    duration_s: float
+    gaps: int
+    names: tuple[str, ...] = ()
+    """The logged topics / messages read for it (e.g. sensor_accel + sensor_gyro, IMU2)."""
+    device_id: str = ""
+
+    @property
+    def label(self) -> str:
+        inst = "" if self.instance is None else f"[{self.instance}]"
+        return f"{'+'.join(self.names) or self.topic}{inst}"
+
+    def matches(self, sel: SourceSelection) -> bool:
+        if sel.imu is not None and self.instance != sel.imu:
+            return False
+        if sel.topic is not None:
+            t = sel.topic.strip()
+            return t == self.topic or t in self.names
+        return True
+
+    def to_json(self) -> dict:
+        return {"topic": self.topic, "instance": self.instance, "names": list(self.names),
+                "samples": self.samples, "rate_hz": self.rate_hz, "accel": self.accel,
+                "gyro": self.gyro, "temperature": self.temperature,
+                "duration_s": self.duration_s, "gaps": self.gaps, "device_id": self.device_id}
+
+
+@dataclass
+class LogImu:
+    """One source of a log read out: times on the log's own clock, values in imucal's frame."""
+
+    t_s: np.ndarray
+    """s on the log's time base (PX4/ArduPilot: since boot; ROS: since the Unix epoch)."""
+    accel: np.ndarray
+    gyro: np.ndarray
+    temp: np.ndarray | None
+    source: Source
+    sources: list[Source]
+    format: str
+    frame: str
+    time_base: str
+    attitude_t_s: np.ndarray | None = None
+    attitude_q: np.ndarray | None = None
+    """N×4, sensor → ENU (converted), or None when the log has no attitude estimate."""
+    attitude_topic: str = ""
+    metadata: dict[str, str] = field(default_factory=dict)
+    """Board, software, sensor ids, logged rates, relevant parameters (strings)."""
+    notes: list[str] = field(default_factory=list)
+    """How the samples were made (conversions, interpolations)."""
+    warnings: list[str] = field(default_factory=list)
+    """Damage: corrupt or truncated parts, dropouts (printed as warnings by the commands)."""
+    topics: list[str] = field(default_factory=list)
+    """Every topic / message type the log holds (for `info` and for errors)."""
+
+
+def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[str]) -> Source:
+    """The source ``sel`` names, else the highest-rate one with both accelerometer and gyro
+    (physical instances before a combined stream at the same rate)."""
+    full = [s for s in sources if s.accel and s.gyro and s.samples > 0]
+    if not full:
+        listing = ", ".join(topics[:40]) + (" …" if len(topics) > 40 else "")
+        raise ImucalError(f"{file}: no IMU data with both accelerometer and gyro (it holds: "
+                          f"{listing or 'nothing'}); log the IMU topics and record again")
+    if sel.imu is None and sel.topic is None:
+        return max(full, key=lambda s: (round(s.rate_hz, 1), s.samples, s.instance is not None))
+    pick = [s for s in full if s.matches(sel)]
+    if not pick:
+        avail = "; ".join(f"{s.label} ({s.samples} samples, {s.rate_hz:.1f} Hz)" for s in full)
+        what = " ".join(x for x in (sel.topic and f"--topic {sel.topic}",
+                                    sel.imu is not None and f"--imu {sel.imu}") if x)
+        raise ImucalError(f"{file}: no IMU source matches {what}; it has: {avail}")
+    return max(pick, key=lambda s: (round(s.rate_hz, 1), s.samples))
+
+
+def rate_and_gaps(t_s: np.ndarray) -> tuple[float, np.ndarray]:
+    """Median rate (Hz) and the gaps, G×2 (index i, samples missing between i−1 and i): steps
+    longer than GAP_FACTOR median periods."""
+    if t_s.size < 2:
+        return 0.0, np.zeros((0, 2), np.int64)
+    dt = np.diff(t_s)
+    period = float(np.median(dt))
+    if not period > 0:
+        return 0.0, np.zeros((0, 2), np.int64)
+    idx = np.flatnonzero(dt > GAP_FACTOR * period)
+    missing = np.maximum(np.rint(dt[idx] / period).astype(np.int64) - 1, 1)
+    return 1.0 / period, np.stack([idx + 1, missing], axis=-1).astype(np.int64)
+
+
+def describe_stream(t_s: np.ndarray) -> tuple[float, float, int]:
+    """(rate_hz, duration_s, gap count) of a stream's timestamps."""
+    rate, gaps = rate_and_gaps(t_s)
+    dur = float(t_s[-1] - t_s[0]) if t_s.size > 1 else 0.0
+    return rate, dur, int(len(gaps))
+
+
+def frd_to_sensor(v: np.ndarray) -> np.ndarray:
+    """FRD body-frame vectors (…×3) in imucal's sensor frame."""
+    return np.asarray(v, float) * FRD_TO_SENSOR
+
+
+def frd_ned_to_sensor_enu(q_frd_ned: np.ndarray) -> np.ndarray:
+    """A flight controller's attitude (scalar first, body FRD → NED) as imucal's (sensor →
+    ENU): q(NED→ENU) ⊗ q ⊗ q(sensor→FRD)."""
+    q = quat.normalize(np.asarray(q_frd_ned, float))
+    return quat.multiply(quat.multiply(np.broadcast_to(Q_NED_TO_ENU, q.shape), q),
+                         np.broadcast_to(Q_SENSOR_TO_FRD, q.shape))
+
+
+def euler_deg_to_q(roll_deg, pitch_deg, yaw_deg) -> np.ndarray:
+    """ZYX Euler angles in degrees (ArduPilot ATT: body FRD relative to NED) → quaternion."""
+    return quat.from_euler(np.radians(roll_deg), np.radians(pitch_deg), np.radians(yaw_deg))
+
+
+def attitude_on(t: np.ndarray, t_ref: np.ndarray, q_ref: np.ndarray,
+                max_gap_s: float = 0.5) -> np.ndarray:
+    """The reference attitude slerped onto times ``t``; NaN outside it and where its own
+    samples are more than ``max_gap_s`` apart."""
+    out = np.full((t.size, 4), np.nan)
+    if t_ref is None or len(t_ref) < 2:
+        return out
+    order = np.argsort(t_ref, kind="stable")
+    t_ref, q_ref = t_ref[order], q_ref[order]
+    i = np.clip(np.searchsorted(t_ref, t) - 1, 0, len(t_ref) - 2)
+    span = t_ref[i + 1] - t_ref[i]
+    s = np.clip((t - t_ref[i]) / np.where(span > 0, span, 1), 0, 1)
+    q0, q1 = q_ref[i], q_ref[i + 1]
+    q1 = np.where((np.sum(q0 * q1, axis=1) < 0)[:, None], -q1, q1)  # the short way round
+    q = quat.slerp(q0, q1, s)
+    ok = (t >= t_ref[0]) & (t <= t_ref[-1]) & (span <= max_gap_s)
+    out[ok] = q[ok]
+    return out
+
+
+def to_imu_data(log: LogImu, name: str):
+    """ImuData (t from the first sample; the log time of t = 0 in log_info) for the analyses."""
+    from imucal.io.imu_data import ImuData
+
+    t = np.asarray(log.t_s, float)
+    order = np.argsort(t, kind="stable")
+    if np.any(order != np.arange(t.size)):
+        log.notes.append("samples were out of time order in the log; sorted")
+        t, log.accel, log.gyro = t[order], log.accel[order], log.gyro[order]
+        if log.temp is not None:
+            log.temp = log.temp[order]
+    keep = np.concatenate([[True], np.diff(t) > 0]) if t.size else np.zeros(0, bool)
+    if not keep.all():
+        log.notes.append(f"{int((~keep).sum())} samples with a repeated timestamp dropped")
+        t, log.accel, log.gyro = t[keep], log.accel[keep], log.gyro[keep]
+        if log.temp is not None:
+            log.temp = log.temp[keep]
+    if t.size == 0:
+        raise ImucalError(f"{name}: the source {log.source.label} holds no samples")
+    finite = np.isfinite(log.accel).all(axis=1) & np.isfinite(log.gyro).all(axis=1)
+    if not finite.all():
+        raise ImucalError(f"{name}: {int((~finite).sum())} samples of {log.source.label} are "
+                          "not finite (NaN/inf): the log is damaged there")
+    rate, gaps = rate_and_gaps(t)
+    ref = None
+    if log.attitude_q is not None:
+        ref = attitude_on(t, log.attitude_t_s, log.attitude_q)
+    info = {
+        "format": log.format,
+        "source": log.source.to_json(),
+        "sources": [s.to_json() for s in log.sources],
+        "frame": log.frame,
+        "time_base": log.time_base,
+        "t0_log_s": float(t[0]),
+        "attitude": log.attitude_topic or None,
+        "metadata": log.metadata,
+        "topics": log.topics,
+        "warnings": list(log.warnings),
+        "notes": list(log.notes),
+    }
+    return ImuData(
+        t=t - t[0], accel=log.accel, gyro=log.gyro, temp=log.temp, rate_hz=float(rate),
+        source=f"{log.format}:{log.source.label}", name=name, gaps=gaps,
+        notes=list(log.warnings) + list(log.notes), log_reference_q=ref, log_info=info,
+        ros_topic=log.source.topic if log.format == "ros2 bag" else None,
+    )

@@ -1,0 +1,316 @@
+"""ArduPilot DataFlash (.bin) → IMU samples, read with pymavlink's DataFlash reader.
+
+pymavlink indexes the file (the FMT records and where every record of each type starts); the
+records of the types imucal needs are then decoded all at once with numpy (every record of a
+type has the same layout), instead of one Python object per record.
+
+Sources (docs/flight-logs.md): ``IMU`` (instances by its ``I`` field, or the older ``IMU2`` /
+``IMU3`` messages; GyrX..Z rad/s, AccX..Z m/s², ``T`` °C), the raw ``ACC`` + ``GYR`` (logged with
+INS_RAW_LOG_OPT; older logs ``ACC1..3`` / ``GYR1..3``; ``SampleUS`` the sample time), and the
+batch sampler ``ISBH`` + ``ISBD`` (int16 samples ÷ ``mul``, ``smp_rate`` Hz from ``SampleUS``).
+All FRD; ``TimeUS`` µs since boot. ``ATT`` (the EKF that flew) or else ``AHR2`` is the attitude.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from imucal.errors import ImucalError
+from imucal.logs.common import (
+    FRD_FRAME_NOTE,
+    LogImu,
+    Source,
+    SourceSelection,
+    choose,
+    describe_stream,
+    euler_deg_to_q,
+    frd_ned_to_sensor_enu,
+    frd_to_sensor,
+)
+
+HEAD = b"\xa3\x95"
+_DTYPES = {"a": ("<i2", (32,)), "b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4",
+           "I": "<u4", "f": "<f4", "d": "<f8", "n": "S4", "N": "S16", "Z": "S64", "c": "<i2",
+           "C": "<u2", "e": "<i4", "E": "<u4", "L": "<i4", "M": "u1", "q": "<i8", "Q": "<u8",
+           "g": "<f2"}
+_SCALE = {"c": 0.01, "C": 0.01, "e": 0.01, "E": 0.01, "L": 1e-7}
+PARAMETERS = ("INS_RAW_LOG_OPT", "INS_LOG_BAT_OPT", "INS_LOG_BAT_MASK", "INS_LOG_BAT_CNT",
+              "INS_GYRO_FILTER", "INS_ACCEL_FILTER", "INS_FAST_SAMPLE", "INS_GYRO_RATE",
+              "SCHED_LOOP_RATE", "AHRS_ORIENTATION", "AHRS_EKF_TYPE", "INS_ACCOFFS_X",
+              "INS_ACCOFFS_Y", "INS_ACCOFFS_Z", "INS_GYROFFS_X", "INS_GYROFFS_Y", "INS_GYROFFS_Z",
+              "INS_ACC_ID", "INS_GYR_ID", "INS_ACC2_ID", "INS_GYR2_ID", "INS_ACC3_ID",
+              "INS_GYR3_ID", "LOG_BITMASK", "FORMAT_VERSION")
+
+
+def looks_like_dataflash(path: Path) -> bool:
+    """A DataFlash log starts with an FMT record (A3 95 80)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(3) == HEAD + b"\x80"
+    except OSError:
+        return False
+
+
+class _Records:
+    """Every record of the needed types, as numpy structured arrays (scaled fields as float)."""
+
+    def __init__(self, reader, notes: list[str], warns: list[str]):
+        self.r = reader
+        self.buf = np.frombuffer(reader.data_map, np.uint8)
+        self.notes = notes
+        self.warns = warns
+        self._cache: dict[str, dict[str, np.ndarray] | None] = {}
+
+    @property
+    def names(self) -> list[str]:
+        return sorted(n for n, i in self.r.name_to_id.items() if self.r.counts[i])
+
+    def offsets(self, name: str) -> np.ndarray:
+        mtype = self.r.name_to_id.get(name)
+        return np.asarray(self.r.offsets[mtype] if mtype is not None else [], np.int64)
+
+    def get(self, name: str) -> dict[str, np.ndarray] | None:
+        if name in self._cache:
+            return self._cache[name]
+        out = self._decode(name)
+        self._cache[name] = out
+        return out
+
+    def _decode(self, name: str) -> dict[str, np.ndarray] | None:
+        mtype = self.r.name_to_id.get(name)
+        if mtype is None or not self.r.counts[mtype]:
+            return None
+        fmt = self.r.formats[mtype]
+        try:
+            dtype = np.dtype([(c, _DTYPES[f]) for c, f in zip(fmt.columns, fmt.format,
+                                                               strict=True)])
+        except (KeyError, ValueError):
+            self.notes.append(f"{name}: format {fmt.format!r} not understood; skipped")
+            return None
+        if dtype.itemsize != fmt.len - 3:
+            self.notes.append(f"{name}: FMT length {fmt.len} does not match its format; skipped")
+            return None
+        ofs = self.offsets(name)
+        whole = ofs + fmt.len <= self.buf.size
+        if not whole.all():
+            self.warns.append(f"{name}: the last record is cut short (file truncated); dropped")
+            ofs = ofs[whole]
+        rows = self.buf[(ofs + 3)[:, None] + np.arange(dtype.itemsize)[None, :]]
+        rec = np.ascontiguousarray(rows).view(dtype).reshape(-1)
+        out = {}
+        for c, f in zip(fmt.columns, fmt.format, strict=True):
+            v = rec[c]
+            out[c] = v * _SCALE[f] if f in _SCALE else v
+        out["_offset"] = ofs
+        return out
+
+
+def _vec(d: dict, prefix: str) -> np.ndarray:
+    return np.stack([d[f"{prefix}X"], d[f"{prefix}Y"], d[f"{prefix}Z"]], axis=-1).astype(float)
+
+
+def _pair(ta, a, tg, g):
+    order = np.argsort(tg, kind="stable")
+    tg, g = tg[order], g[order]
+    inside = (ta >= tg[0]) & (ta <= tg[-1])
+    ta, a = ta[inside], a[inside]
+    return ta, a, np.stack([np.interp(ta, tg, g[:, i]) for i in range(3)], axis=-1), inside
+
+
+def _instances(recs: _Records, base: str) -> list[tuple[int, str, dict]]:
+    """(instance, message name, records) for IMU-like messages: one message with an ``I``
+    field, or the numbered ones (IMU, IMU2, IMU3 / ACC1, ACC2 …)."""
+    out = []
+    d = recs.get(base)
+    if d is not None and "I" in d:
+        for i in np.unique(d["I"]):
+            m = d["I"] == i
+            out.append((int(i), base, {k: v[m] for k, v in d.items()}))
+        return out
+    if d is not None:
+        out.append((0, base, d))
+    for k in (1, 2, 3):
+        nm = f"{base}{k}" if base != "IMU" else f"IMU{k + 1}"
+        dd = recs.get(nm)
+        if dd is not None:
+            out.append((k - 1 if base != "IMU" else k, nm, dd))
+    return out
+
+
+def _batches(recs: _Records) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
+    """ISBH/ISBD batch-sampler data: (sensor type 0 accel / 1 gyro, instance) → (t_s, N×3)."""
+    h, d = recs.get("ISBH"), recs.get("ISBD")
+    if h is None or d is None:
+        return {}
+    k = np.searchsorted(h["_offset"], d["_offset"]) - 1  # the header each data record follows
+    ok = (k >= 0) & (h["N"][np.clip(k, 0, None)] == d["N"])
+    if not ok.all():
+        recs.warns.append(f"{int((~ok).sum())} ISBD records without their ISBH header skipped")
+    k, x, y, z, seq = k[ok], d["x"][ok], d["y"][ok], d["z"][ok], d["seqno"][ok].astype(np.int64)
+    idx = seq[:, None] * 32 + np.arange(32)[None, :]
+    valid = idx < h["smp_cnt"][k][:, None]
+    mul = h["mul"][k].astype(float)[:, None]
+    rate = h["smp_rate"][k].astype(float)[:, None]
+    t = (h["SampleUS"][k].astype(float)[:, None] + idx * 1e6 / np.where(rate > 0, rate, np.nan))
+    v = np.stack([x / mul, y / mul, z / mul], axis=-1)
+    out = {}
+    kind = np.broadcast_to(h["type"][k][:, None], valid.shape)
+    inst = np.broadcast_to(h["instance"][k][:, None], valid.shape)
+    for key in set(zip(kind[valid].tolist(), inst[valid].tolist(), strict=True)):
+        m = valid & (kind == key[0]) & (inst == key[1]) & np.isfinite(t)
+        tt, vv = t[m] * 1e-6, v[m]
+        order = np.argsort(tt, kind="stable")
+        out[(int(key[0]), int(key[1]))] = (tt[order], vv[order])
+    return out
+
+
+@contextlib.contextmanager
+def _captured_output():
+    """What pymavlink prints while indexing (its C indexer writes to the file descriptors
+    directly, one line per damaged byte), kept off the terminal and returned as text."""
+    text = io.StringIO()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 1)
+        os.dup2(tmp.fileno(), 2)
+        try:
+            with contextlib.redirect_stdout(text), contextlib.redirect_stderr(text):
+                yield text
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            tmp.seek(0)
+            text.write(tmp.read().decode("latin-1"))
+
+
+def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
+    """The selected IMU source of an ArduPilot DataFlash log (see the module docstring)."""
+    from pymavlink import DFReader
+
+    name = path.name
+    try:
+        with _captured_output() as chatter:
+            reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on damage
+        raise ImucalError(f"{name}: not a readable DataFlash log ({type(exc).__name__}: {exc})"
+                          ) from None
+    notes: list[str] = []
+    warns: list[str] = []
+    bad = chatter.getvalue().count("bad header")
+    if bad:
+        warns.append(f"the log is damaged in places: {bad} bytes without a record header "
+                     "skipped (samples there are missing, counted as gaps)")
+    if "unknown msg type" in chatter.getvalue():
+        warns.append("the log is damaged: reading stopped at an unknown record type")
+    try:
+        recs = _Records(reader, notes, warns)
+        return _read(recs, name, sel, notes, warns)
+    finally:
+        with contextlib.suppress(Exception):
+            reader.filehandle.close()
+
+
+def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
+          warns: list[str]) -> LogImu:
+    sources: list[Source] = []
+    streams: dict[int, tuple] = {}
+
+    def add(src, t, a, g, temp):
+        sources.append(src)
+        streams[id(src)] = (t, a, g, temp)
+
+    for inst, nm, d in _instances(recs, "IMU"):
+        if not {"GyrX", "AccX", "TimeUS"} <= set(d):
+            continue
+        t = d["TimeUS"] * 1e-6
+        temp = d["T"].astype(float) if "T" in d else None
+        rate, dur, gaps = describe_stream(t)
+        add(Source("IMU", inst, t.size, rate, True, True, temp is not None, dur, gaps, (nm,)),
+            t, _vec(d, "Acc"), _vec(d, "Gyr"), temp)
+    accs = {i: (nm, d) for i, nm, d in _instances(recs, "ACC")}
+    gyrs = {i: (nm, d) for i, nm, d in _instances(recs, "GYR")}
+    for inst in sorted(set(accs) & set(gyrs)):
+        (na, da), (ng, dg) = accs[inst], gyrs[inst]
+        ta = (da["SampleUS"] if "SampleUS" in da else da["TimeUS"]) * 1e-6
+        tg = (dg["SampleUS"] if "SampleUS" in dg else dg["TimeUS"]) * 1e-6
+        t, a, g, _ = _pair(ta, _vec(da, "Acc"), tg, _vec(dg, "Gyr"))
+        rate, dur, gaps = describe_stream(t)
+        add(Source("ACC", inst, t.size, rate, True, True, False, dur, gaps, (na, ng)),
+            t, a, g, None)
+    batches = _batches(recs)
+    for (kind, inst), (ta, a) in sorted(batches.items()):
+        if kind != 0 or (1, inst) not in batches:
+            continue
+        tg, g = batches[(1, inst)]
+        t, a2, g2, _ = _pair(ta, a, tg, g)
+        rate, dur, gaps = describe_stream(t)
+        add(Source("ISBH", inst, t.size, rate, True, True, False, dur, gaps, ("ISBH", "ISBD")),
+            t, a2, g2, None)
+
+    topics = recs.names
+    src = choose(sources, sel, name, topics)
+    t, a, g, temp = streams[id(src)]
+    if temp is None:  # the raw streams carry no temperature: that of the same IMU instance
+        imu = next((s for s in sources if s.topic == "IMU" and s.instance == src.instance
+                    and s.temperature), None)
+        if imu is not None:
+            ti, _, _, tempi = streams[id(imu)]
+            temp = np.interp(t, ti, tempi)
+            src.temperature = True
+            notes.append(f"temperature from {imu.label}, interpolated onto the samples")
+    meta = {"format": "ArduPilot DataFlash", "source": src.label}
+    msg = recs.get("MSG")
+    if msg is not None and len(msg["Message"]):
+        texts = [m.split(b"\0")[0].decode("latin-1") for m in msg["Message"][:8]]
+        meta["firmware"] = next((x for x in texts if x.startswith(("Ardu", "APM"))), texts[0])
+        board = [x for x in texts if x and not x.startswith(("Ardu", "APM"))]
+        if board:
+            meta["messages"] = " | ".join(board[:4])
+    parm = recs.get("PARM")
+    if parm is not None:
+        names = [n.split(b"\0")[0].decode("latin-1") for n in parm["Name"]]
+        last = dict(zip(names, parm["Value"].tolist(), strict=True))
+        for p in PARAMETERS:
+            if p in last:
+                meta[f"param.{p}"] = f"{last[p]:g}"
+    tus = [d["TimeUS"] for n in ("IMU", "ATT", "GPS", "BARO") if (d := recs.get(n)) is not None
+           and "TimeUS" in d and len(d["TimeUS"])]
+    if tus:
+        span = (max(int(x.max()) for x in tus) - min(int(x.min()) for x in tus)) * 1e-6
+        meta["log_duration_s"] = f"{span:.3f}"
+    for s in sources:
+        meta[f"rate_hz.{s.label}"] = f"{s.rate_hz:.3f}"
+    att_t = att_q = None
+    att_topic = ""
+    att = recs.get("ATT")
+    ahr = recs.get("AHR2")
+    if att is not None and {"Roll", "Pitch", "Yaw"} <= set(att):
+        att_t = att["TimeUS"] * 1e-6
+        att_q = frd_ned_to_sensor_enu(euler_deg_to_q(att["Roll"], att["Pitch"], att["Yaw"]))
+        att_topic = "ATT"
+    elif ahr is not None:
+        att_t = ahr["TimeUS"] * 1e-6
+        if {"Q1", "Q2", "Q3", "Q4"} <= set(ahr):
+            q = np.stack([ahr["Q1"], ahr["Q2"], ahr["Q3"], ahr["Q4"]], axis=-1).astype(float)
+        else:
+            q = euler_deg_to_q(ahr["Roll"], ahr["Pitch"], ahr["Yaw"])
+        att_q = frd_ned_to_sensor_enu(q)
+        att_topic = "AHR2"
+    return LogImu(t_s=t, accel=frd_to_sensor(a), gyro=frd_to_sensor(g), temp=temp, source=src,
+                  sources=sources, format="ArduPilot DataFlash", frame=FRD_FRAME_NOTE,
+                  time_base="ArduPilot TimeUS, µs since boot", attitude_t_s=att_t,
+                  attitude_q=att_q, attitude_topic=att_topic, metadata=meta, notes=notes, warnings=warns,
+                  topics=topics)

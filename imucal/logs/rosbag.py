@@ -1,0 +1,151 @@
+"""ROS 2 bags (a bag directory, or one .mcap / .db3 file) → IMU samples, read with rosbags.
+
+Every ``sensor_msgs/msg/Imu`` topic is a source (instances in topic order). ROS body frames are
+FLU (REP 103: x forward, y left, z up), which reads +g on z flat like imucal's sensor frame, so the
+vectors are taken as they are. Time is ``header.stamp`` (the log time where stamps are zero).
+An orientation the IMU reports (``orientation_covariance[0] != −1``, REP 145: sensor → ENU) is
+the log's attitude reference.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from imucal.errors import ImucalError
+from imucal.logs.common import LogImu, Source, SourceSelection, choose, describe_stream
+
+IMU_TYPE = "sensor_msgs/msg/Imu"
+
+
+def bag_path(path: Path) -> Path:
+    """What rosbags opens: the bag directory (a .db3 file's folder), or the .mcap/.bag file."""
+    if path.is_file() and path.suffix.lower() == ".db3":
+        return path.parent
+    return path
+
+
+def is_bag_dir(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.yaml").exists()
+
+
+def mcap_imu_topics(path: Path) -> dict[str, str] | None:
+    """topic → schema name of an MCAP file's channels from its summary (None: no summary)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception:  # noqa: BLE001 - a damaged or unindexed file: let the session reader judge
+        return None
+    if summary is None:
+        return None
+    return {c.topic: (summary.schemas[c.schema_id].name if c.schema_id in summary.schemas
+                      else "") for c in summary.channels.values()}
+
+
+def _layout(frame_len: int) -> np.dtype:
+    """The CDR (little-endian) layout of a sensor_msgs/msg/Imu whose frame_id has
+    ``frame_len`` bytes (with its NUL)."""
+    pad = -(12 + frame_len) % 8
+    return np.dtype([("encap", "<u4"), ("sec", "<i4"), ("nanosec", "<u4"), ("n", "<u4"),
+                     ("frame", f"V{frame_len + pad}"), ("orientation", "<f8", (4,)),
+                     ("orientation_covariance", "<f8", (9,)), ("angular_velocity", "<f8", (3,)),
+                     ("angular_velocity_covariance", "<f8", (9,)),
+                     ("linear_acceleration", "<f8", (3,)),
+                     ("linear_acceleration_covariance", "<f8", (9,))])
+
+
+def _decode(reader, con, raws: list[bytes], log_ns: np.ndarray) -> dict[str, np.ndarray]:
+    """stamp (ns), orientation (x y z w), its covariance[0], gyro, accel, frame_id of the
+    messages: with numpy when they are plain little-endian CDR of one size, else one by one."""
+    if raws and all(len(r) == len(raws[0]) for r in raws) and raws[0][:2] == b"\x00\x01":
+        n = int.from_bytes(raws[0][12:16], "little")
+        dt = _layout(n)
+        if dt.itemsize == len(raws[0]):
+            rec = np.frombuffer(b"".join(raws), dt)
+            return {"stamp": rec["sec"].astype(np.int64) * 1_000_000_000 + rec["nanosec"],
+                    "q": rec["orientation"].copy(), "qcov": rec["orientation_covariance"][:, 0],
+                    "gyro": rec["angular_velocity"].copy(),
+                    "accel": rec["linear_acceleration"].copy(),
+                    "frame": raws[0][16 : 16 + n - 1].decode("utf-8", "replace")}
+    rows = []
+    frame = ""
+    for raw in raws:
+        m = reader.deserialize(raw, con.msgtype)
+        frame = m.header.frame_id
+        o, w, a = m.orientation, m.angular_velocity, m.linear_acceleration
+        rows.append([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                     o.x, o.y, o.z, o.w, m.orientation_covariance[0], w.x, w.y, w.z, a.x, a.y, a.z])
+    arr = np.array(rows, dtype=np.float64).reshape(-1, 12)
+    stamp = np.array([r[0] for r in rows], dtype=np.int64)
+    return {"stamp": stamp, "q": arr[:, 1:5], "qcov": arr[:, 5], "gyro": arr[:, 6:9],
+            "accel": arr[:, 9:12], "frame": frame}
+
+
+def read_bag(path: Path, sel: SourceSelection) -> LogImu:
+    """The selected sensor_msgs/msg/Imu topic of a ROS 2 (or ROS 1) bag."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.typesys import Stores, get_typestore
+
+    name = path.name
+    bag = bag_path(path)
+    notes: list[str] = []
+    warns: list[str] = []
+    try:
+        with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            topics = sorted({c.topic for c in reader.connections})
+            imu = sorted((c for c in reader.connections if c.msgtype == IMU_TYPE),
+                         key=lambda c: c.topic)
+            by_topic: dict[str, list] = {}
+            for c in imu:
+                by_topic.setdefault(c.topic, []).append(c)
+            sources, streams = [], {}
+            wanted = sel.topic
+            for inst, (topic, cons) in enumerate(by_topic.items()):
+                count = sum(c.msgcount for c in cons)
+                if wanted is not None and topic != wanted:
+                    sources.append(Source(topic, inst, count, 0.0, True, True, False, 0.0, 0,
+                                          (topic,)))
+                    continue
+                raws, log_ns = [], []
+                for _con, t_ns, raw in reader.messages(connections=cons):
+                    raws.append(bytes(raw))
+                    log_ns.append(t_ns)
+                d = _decode(reader, cons[0], raws, np.array(log_ns, np.int64))
+                stamp = d["stamp"]
+                if stamp.size and (stamp == 0).all():
+                    stamp = np.array(log_ns, np.int64)
+                    notes.append(f"{topic}: header stamps are zero; using the bag's log times")
+                t = stamp * 1e-9
+                rate, dur, gaps = describe_stream(np.sort(t))
+                src = Source(topic, inst, int(t.size), rate, True, True, False, dur, gaps,
+                             (topic,))
+                if d["frame"]:
+                    src.device_id = d["frame"]
+                sources.append(src)
+                streams[id(src)] = (t, d)
+    except (AnyReaderError, OSError, ValueError, KeyError) as exc:
+        raise ImucalError(f"{name}: not a readable ROS bag ({type(exc).__name__}: {exc})"
+                          ) from None
+    except Exception as exc:  # noqa: BLE001 - rosbags' storage errors have no common base
+        raise ImucalError(f"{name}: the bag cannot be read ({type(exc).__name__}: {exc})"
+                          ) from None
+    src = choose([s for s in sources if id(s) in streams] or sources, sel, name, topics)
+    if id(src) not in streams:
+        raise ImucalError(f"{name}: no sensor_msgs/msg/Imu topic {sel.topic!r}")
+    t, d = streams[id(src)]
+    att_t = att_q = None
+    has_q = (d["qcov"] != -1) & (np.linalg.norm(d["q"], axis=1) > 0.5)
+    if has_q.any():
+        att_t = t[has_q]
+        att_q = d["q"][has_q][:, [3, 0, 1, 2]]  # x y z w → w x y z
+    meta = {"format": "ROS bag", "source": src.label, "frame_id": d["frame"]}
+    return LogImu(t_s=t, accel=d["accel"], gyro=d["gyro"], temp=None, source=src,
+                  sources=sources, format="ros2 bag",
+                  frame=f"sensor_msgs/Imu frame {d['frame'] or '(none)'} taken as the sensor "
+                  "frame (ROS bodies are FLU: +g on z when level, no conversion)",
+                  time_base="header.stamp, s since the Unix epoch", attitude_t_s=att_t,
+                  attitude_q=att_q, attitude_topic=src.topic + ".orientation" if att_q is not None
+                  else "", metadata=meta, notes=notes, warnings=warns, topics=topics)

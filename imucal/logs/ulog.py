@@ -1,0 +1,250 @@
+"""PX4 ULog (.ulg) → IMU samples, read with pyulog.
+
+Sources (docs/flight-logs.md): ``sensor_combined`` (the selected IMU at full logging rate:
+``gyro_rad``, ``accelerometer_m_s2``; the gyro's ``timestamp`` is the sample time),
+``sensor_accel`` + ``sensor_gyro`` per instance (``timestamp_sample``, ``temperature``; the gyro
+interpolated onto the accelerometer's instants), and the raw FIFO topics ``sensor_accel_fifo`` +
+``sensor_gyro_fifo`` (int16 ``x/y/z[32]`` × ``scale``, ``samples`` per message ``dt`` µs apart,
+``timestamp_sample`` taken as the newest sample). All are FRD; timestamps µs since boot.
+``vehicle_attitude`` (q: FRD → NED, EKF2) is the log's attitude reference.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from pathlib import Path
+
+import numpy as np
+
+from imucal.errors import ImucalError
+from imucal.logs.common import (
+    FRD_FRAME_NOTE,
+    LogImu,
+    Source,
+    SourceSelection,
+    choose,
+    describe_stream,
+    frd_ned_to_sensor_enu,
+    frd_to_sensor,
+)
+
+MAGIC = b"ULog\x01\x12\x35"
+TOPICS = ["sensor_combined", "sensor_accel", "sensor_gyro", "sensor_accel_fifo",
+          "sensor_gyro_fifo", "vehicle_attitude", "sensor_selection"]
+"""The topics imucal parses (pyulog skips every other topic's data)."""
+RELATIVE_TIMESTAMP_INVALID = 2147483647
+"""sensor_combined.accelerometer_timestamp_relative when the accelerometer value is invalid."""
+PARAMETERS = ("IMU_GYRO_RATEMAX", "IMU_INTEG_RATE", "IMU_GYRO_CUTOFF", "IMU_ACCEL_CUTOFF",
+              "IMU_GYRO_DNF_EN", "SDLOG_PROFILE", "SENS_BOARD_ROT", "SENS_BOARD_X_OFF",
+              "SENS_BOARD_Y_OFF", "SENS_BOARD_Z_OFF", "CAL_ACC0_ID", "CAL_GYRO0_ID",
+              "CAL_ACC1_ID", "CAL_GYRO1_ID", "CAL_ACC2_ID", "CAL_GYRO2_ID")
+"""Parameters recorded with an import (what shaped the samples)."""
+
+
+def is_ulog(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(7) == MAGIC
+    except OSError:
+        return False
+
+
+def _vec(d: dict, base: str) -> np.ndarray:
+    return np.stack([d[f"{base}[{i}]"] for i in range(3)], axis=-1).astype(np.float64)
+
+
+def _xyz(d: dict) -> np.ndarray:
+    return np.stack([d["x"], d["y"], d["z"]], axis=-1).astype(np.float64)
+
+
+def _t_sample(d: dict) -> np.ndarray:
+    return (d["timestamp_sample"] if "timestamp_sample" in d else d["timestamp"]) * 1e-6
+
+
+def _interp3(t: np.ndarray, tp: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(t, tp, v[:, i]) for i in range(3)], axis=-1)
+
+
+def _unroll_fifo(d: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_s, N×3 SI values, device ids) of every sample of a *_fifo topic."""
+    n = d["samples"].astype(np.int64)
+    k_max = max(int(n.max()) if n.size else 0, 1)
+    have = [k for k in range(k_max) if f"x[{k}]" in d]
+    if not have:
+        raise ImucalError("a FIFO topic without x[0..]: unknown layout")
+    k_max = min(k_max, len(have))
+    vals = np.stack([np.stack([d[f"{a}[{k}]"] for k in range(k_max)], axis=1)
+                     for a in "xyz"], axis=-1).astype(np.float64)  # M×K×3
+    vals *= d["scale"].astype(np.float64)[:, None, None]
+    k = np.arange(k_max)
+    valid = k[None, :] < n[:, None]
+    t_last = d["timestamp_sample"].astype(np.float64)
+    t = (t_last[:, None] - (n[:, None] - 1 - k[None, :]) * d["dt"].astype(np.float64)[:, None])
+    dev = np.broadcast_to(d["device_id"][:, None], valid.shape) if "device_id" in d else None
+    return t[valid] * 1e-6, vals[valid], (dev[valid] if dev is not None else None)
+
+
+def _pair(accel: tuple, gyro: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Accelerometer instants, with the gyro interpolated onto them (inside the gyro's span)."""
+    ta, a = accel
+    tg, g = gyro
+    order = np.argsort(tg, kind="stable")
+    tg, g = tg[order], g[order]
+    inside = (ta >= tg[0]) & (ta <= tg[-1])
+    ta, a = ta[inside], a[inside]
+    return ta, a, _interp3(ta, tg, g)
+
+
+class _TrackedFile(io.BufferedReader):
+    """The file pyulog reads, remembering its last read: a ULog has no end marker, so a file
+    cut short shows only as a last read that returned some but not all of the bytes asked."""
+
+    last: tuple[int, int] = (0, 0)
+
+    def read(self, n: int | None = -1) -> bytes:
+        b = super().read(n)
+        self.last = (n if n is not None else -1, len(b))
+        return b
+
+    @property
+    def cut_short(self) -> bool:
+        asked, got = self.last
+        return 0 < got < asked
+
+
+def _logged_topics(path: Path) -> list[str]:
+    """Every topic with data (a full parse: only for the message of a log without IMU data)."""
+    from pyulog import ULog
+
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            return sorted({d.name for d in ULog(str(path)).data_list})
+    except Exception:  # noqa: BLE001
+        return []
+
+
+def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
+    """The selected IMU source of a ULog (see the module docstring)."""
+    from pyulog import ULog
+
+    name = path.name
+    stderr = io.StringIO()
+    fh = _TrackedFile(io.FileIO(path, "rb"), buffer_size=1 << 16)
+    try:
+        with contextlib.redirect_stdout(stderr), contextlib.redirect_stderr(stderr):
+            ulog = ULog(fh, message_name_filter_list=TOPICS)
+    except Exception as exc:  # noqa: BLE001 - pyulog raises bare exceptions on damage
+        raise ImucalError(f"{name}: not a readable ULog ({type(exc).__name__}: {exc}); the file "
+                          "is damaged before its first data") from None
+    finally:
+        fh.close()
+    notes: list[str] = []
+    warns: list[str] = []
+    if ulog.file_corruption:
+        warns.append("the ULog is corrupt in places: pyulog skipped the damaged bytes and read "
+                     "on (samples there are missing, counted as gaps)")
+    if fh.cut_short:
+        warns.append("the file is cut short (the recording did not end cleanly): read up to "
+                     "its last complete message")
+    topics = sorted(ulog.message_formats)
+    data: dict[tuple[str, int], dict] = {(d.name, d.multi_id): d.data for d in ulog.data_list}
+    sources: list[Source] = []
+    streams: dict[int, tuple] = {}
+
+    def add(src: Source, t: np.ndarray, a: np.ndarray, g: np.ndarray, temp) -> None:
+        sources.append(src)
+        streams[id(src)] = (t, a, g, temp)
+
+    if ("sensor_combined", 0) in data:
+        d = data[("sensor_combined", 0)]
+        t = d["timestamp"] * 1e-6
+        ok = np.ones(t.size, bool)
+        if "accelerometer_timestamp_relative" in d:
+            ok = d["accelerometer_timestamp_relative"] != RELATIVE_TIMESTAMP_INVALID
+        rate, dur, gaps = describe_stream(t[ok])
+        add(Source("sensor_combined", None, int(ok.sum()), rate, True, True, False, dur, gaps,
+                   ("sensor_combined",)),
+            t[ok], _vec(d, "accelerometer_m_s2")[ok], _vec(d, "gyro_rad")[ok], None)
+        if not ok.all():
+            notes.append(f"{int((~ok).sum())} sensor_combined samples without a valid "
+                         "accelerometer value skipped")
+    temps: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for (topic, inst), d in sorted(data.items()):
+        if topic != "sensor_accel" or ("sensor_gyro", inst) not in data:
+            continue
+        dg = data[("sensor_gyro", inst)]
+        ta = _t_sample(d)
+        t, a, g = _pair((ta, _xyz(d)), (_t_sample(dg), _xyz(dg)))
+        temp = None
+        if "temperature" in d:
+            keep = (ta >= t[0]) & (ta <= t[-1]) if t.size else np.zeros(ta.size, bool)
+            temp = np.asarray(d["temperature"], float)[keep]
+            if "device_id" in d and d["device_id"].size:
+                temps[str(int(d["device_id"][0]))] = (ta, np.asarray(d["temperature"], float))
+        rate, dur, gaps = describe_stream(t)
+        dev = str(int(d["device_id"][0])) if "device_id" in d and d["device_id"].size else ""
+        add(Source("sensor_accel", inst, t.size, rate, True, True, temp is not None, dur, gaps,
+                   ("sensor_accel", "sensor_gyro"), dev), t, a, g, temp)
+    for (topic, inst), d in sorted(data.items()):
+        if topic != "sensor_accel_fifo" or ("sensor_gyro_fifo", inst) not in data:
+            continue
+        try:
+            ta, a, dev_a = _unroll_fifo(d)
+            tg, g, _ = _unroll_fifo(data[("sensor_gyro_fifo", inst)])
+        except (KeyError, ImucalError) as exc:
+            notes.append(f"sensor_*_fifo instance {inst} skipped: {exc}")
+            continue
+        t, a, g = _pair((ta, a), (tg, g))
+        temp = None
+        dev = str(int(dev_a[0])) if dev_a is not None and dev_a.size else ""
+        if dev in temps:  # the FIFO topics carry no temperature: the same sensor's sensor_accel
+            temp = np.interp(t, *temps[dev])
+        rate, dur, gaps = describe_stream(t)
+        add(Source("sensor_accel_fifo", inst, t.size, rate, True, True, temp is not None, dur,
+                   gaps, ("sensor_accel_fifo", "sensor_gyro_fifo"), dev), t, a, g, temp)
+
+    if not any(s.accel and s.gyro and s.samples for s in sources):
+        topics = _logged_topics(path) or topics  # for the error: what the log does hold
+    src = choose(sources, sel, name, topics)
+    t, a, g, temp = streams[id(src)]
+    if src.topic == "sensor_combined" and ("sensor_selection", 0) in data:
+        sd = data[("sensor_selection", 0)]
+        dev = str(int(sd["accel_device_id"][-1])) if "accel_device_id" in sd else ""
+        if dev in temps:
+            temp = np.interp(t, *temps[dev])
+            src.temperature = True
+            notes.append(f"temperature from sensor_accel of the selected IMU (device {dev}), "
+                         "interpolated onto the samples")
+    meta = {"format": "PX4 ULog", "source": src.label}
+    info = ulog.msg_info_dict
+    for key in ("sys_name", "ver_hw", "ver_hw_subtype", "ver_sw", "ver_sw_release", "sys_uuid",
+                "sys_os_name", "time_ref_utc"):
+        if key in info:
+            meta[key] = str(info[key])
+    params = ulog.initial_parameters
+    for p in PARAMETERS:
+        if p in params:
+            meta[f"param.{p}"] = f"{params[p]:g}" if isinstance(params[p], float) else \
+                str(params[p])
+    if src.device_id:
+        meta["device_id"] = src.device_id
+    for s in sources:
+        meta[f"rate_hz.{s.label}"] = f"{s.rate_hz:.3f}"
+    att_t = att_q = None
+    att_topic = ""
+    if ("vehicle_attitude", 0) in data:
+        d = data[("vehicle_attitude", 0)]
+        q = np.stack([d[f"q[{i}]"] for i in range(4)], axis=-1).astype(np.float64)
+        ok = np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
+        if ok.any():
+            att_t, att_q = _t_sample(d)[ok], frd_ned_to_sensor_enu(q[ok])
+            att_topic = "vehicle_attitude"
+    if ulog.dropouts:
+        lost_ms = sum(x.duration for x in ulog.dropouts)
+        warns.append(f"the logger dropped data {len(ulog.dropouts)} time(s) ({lost_ms} ms)")
+    return LogImu(t_s=t, accel=frd_to_sensor(a), gyro=frd_to_sensor(g), temp=temp, source=src,
+                  sources=sources, format="PX4 ULog", frame=FRD_FRAME_NOTE,
+                  time_base="PX4 timestamp, µs since boot", attitude_t_s=att_t,
+                  attitude_q=att_q, attitude_topic=att_topic, metadata=meta, notes=notes, warnings=warns,
+                  topics=topics)
