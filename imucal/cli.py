@@ -45,11 +45,13 @@ def _register() -> None:
         fuse,
         info,
         repair,
+        replay,
         report,
         simulate,
     )
 
-    for module in (capture, simulate, info, calibrate, drift, fuse, report, export, repair):
+    for module in (capture, simulate, info, calibrate, drift, fuse, report, export, repair,
+                   replay):
         module.register(app)
 
 

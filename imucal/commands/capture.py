@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from imucal.commands import _live
 from imucal.commands.common import RosImuFlag, console, warn
 from imucal.errors import ImucalError
 
@@ -43,6 +44,11 @@ def capture_cmd(
     scenario: Annotated[str, typer.Option(help="sim source: the simulated scenario.")] = "static",
     speed: Annotated[float, typer.Option(help="sim source: × real time.")] = 1.0,
     ros_imu: RosImuFlag = False,
+    live: Annotated[bool, typer.Option("--live", help="Serve a live Foxglove view while "
+                                       "recording (docs/live-view.md).",
+                                       rich_help_panel="Live view")] = False,
+    live_port: _live.LivePort = 8765,
+    live_host: _live.LiveHost = "127.0.0.1",
 ) -> None:
     """Record an MPU-6050 into a session file, with a live display.
 
@@ -68,6 +74,7 @@ def capture_cmd(
     if output.exists() and output.suffix.lower() != ".mcap":
         raise ImucalError(f"{output} exists and is not a session; choose another name")
     output.parent.mkdir(parents=True, exist_ok=True)
+    live_settings = _live.settings(live_host, live_port) if live else None
 
     if source == "serial":
         if port is None:
@@ -94,16 +101,33 @@ def capture_cmd(
     def on_signal(signum, frame):
         stopping["flag"] = True
 
+    try:
+        view = None if live_settings is None else _live.start(
+            src.config, live_settings,
+            poses_planned=None if guided is None else 6 if guided == "six-position" else poses)
+    except BaseException:
+        src.close()
+        raise
+    observer = None if view is None else view.offer
+
+    def say(s: str) -> None:
+        console.print(f"[bold cyan]▶[/] {s}")
+        if view is not None:
+            view.say(s)
+
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
         if guided is not None:
-            stats = cap.guided(src, output, guided, poses, samples_per_pose,
-                               say=lambda s: console.print(f"[bold cyan]▶[/] {s}"),
-                               stop=lambda: stopping["flag"], ros_imu=ros_imu)
+            stats = cap.guided(src, output, guided, poses, samples_per_pose, say=say,
+                               stop=lambda: stopping["flag"], ros_imu=ros_imu,
+                               observer=observer)
         else:
-            stats = _record_live(cap, src, output, duration, lambda: stopping["flag"], ros_imu)
+            stats = _record_live(cap, src, output, duration, lambda: stopping["flag"], ros_imu,
+                                 observer)
     finally:
         signal.signal(signal.SIGTERM, old)
+        if view is not None:
+            _live.finish(view)
     for e in dict.fromkeys(stats.events):
         warn(e)
     how = {"duration": "duration reached", "stopped": "stopped", "interrupted": "interrupted",
@@ -115,7 +139,8 @@ def capture_cmd(
                   f"dropped, {stats.overflows} FIFO overflow(s), {stats.poses} pose(s); {how}")
 
 
-def _record_live(cap, src, output, duration, stop, ros_imu: bool = False):
+def _record_live(cap, src, output, duration, stop, ros_imu: bool = False,
+                 observer=None):
     from rich.live import Live
     from rich.table import Table
 
@@ -136,10 +161,10 @@ def _record_live(cap, src, output, duration, stop, ros_imu: bool = False):
         return t
 
     if not sys.stdout.isatty():
-        return cap.record(src, output, duration, stop, ros_imu=ros_imu)
+        return cap.record(src, output, duration, stop, ros_imu=ros_imu, observer=observer)
     with Live(table(cap.CaptureStats()), console=console, refresh_per_second=4) as live:
         return cap.record(src, output, duration, stop, on_update=lambda s: live.update(table(s)),
-                          ros_imu=ros_imu)
+                          ros_imu=ros_imu, observer=observer)
 
 
 def register(app) -> None:

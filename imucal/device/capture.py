@@ -38,7 +38,10 @@ class Recorder:
     second for stillness and the rate."""
 
     def __init__(self, path: Path, config, flush_s: float = 1.0, chunk_samples: int = 4096,
-                 ros_imu: bool = False):
+                 ros_imu: bool = False,
+                 observer: Callable[[Chunk, CaptureStats], None] | None = None):
+        self.observer = observer
+        """Called with each chunk once it is written (the live view: it must return at once)."""
         self.writer = SessionWriter(path, config, chunk_samples=chunk_samples, ros_imu=ros_imu)
         self.config = config
         self.flush_s = flush_s
@@ -92,6 +95,8 @@ class Recorder:
             self.writer.flush(sync=True)
             self.last_flush = now
         self.stats.elapsed_s = now - self.t0
+        if self.observer is not None:
+            self.observer(ch, self.stats)
 
     def _forward_only(self, ch: Chunk) -> Chunk:
         """Drop samples whose counter does not move forward (a frame the link duplicated)."""
@@ -121,15 +126,11 @@ class Recorder:
         return np.concatenate(list(self.recent))[-n:]
 
     def is_still(self) -> bool:
-        """The last second: ‖σ‖ of the accelerometer below 0.25 m/s² and of the gyro below
-        2 deg/s (the MPU-6050's noise at its widest DLPF is about 0.16 m/s² and 0.4 deg/s)."""
+        """The last second is still (:func:`still`)."""
         r = self.last(self.window)
         if len(r) < self.window // 2:
             return False
-        a = r[:, 0:3] * self.config.accel_scale
-        g = r[:, 4:7] * self.config.gyro_scale
-        return bool(np.linalg.norm(a.std(axis=0)) < 0.25 and
-                    np.linalg.norm(g.std(axis=0)) < np.radians(2.0))
+        return still(r, self.config)
 
     def pose(self, pose: Pose) -> None:
         self.writer.write_pose(pose, time.time_ns())
@@ -139,14 +140,25 @@ class Recorder:
         self.writer.close()
 
 
+def still(raw: np.ndarray, config) -> bool:
+    """Raw samples (N×7) are still: ‖σ‖ of the accelerometer below 0.25 m/s² and of the gyro
+    below 2 deg/s (the MPU-6050's noise at its widest DLPF is about 0.16 m/s² and 0.4 deg/s)."""
+    a = raw[:, 0:3] * config.accel_scale
+    g = raw[:, 4:7] * config.gyro_scale
+    return bool(np.linalg.norm(a.std(axis=0)) < 0.25 and
+                np.linalg.norm(g.std(axis=0)) < np.radians(2.0))
+
+
 def record(source, path: Path, duration: float | None = None,
            stop: Callable[[], bool] = lambda: False,
            on_update: Callable[[CaptureStats], None] | None = None,
-           flush_s: float = 1.0, ros_imu: bool = False) -> CaptureStats:
+           flush_s: float = 1.0, ros_imu: bool = False,
+           observer: Callable[[Chunk, CaptureStats], None] | None = None) -> CaptureStats:
     """Record until ``duration`` (s), ``stop()`` or the device ends; the file is always closed
     valid. Returns the statistics (``ended_by`` says why it stopped). ``ros_imu`` also writes
-    the standard sensor_msgs/msg/Imu channel /imu/data (docs/session-format.md)."""
-    rec = Recorder(path, source.config, flush_s, ros_imu=ros_imu)
+    the standard sensor_msgs/msg/Imu channel /imu/data (docs/session-format.md). ``observer``
+    sees each chunk after it is written (Recorder.observer)."""
+    rec = Recorder(path, source.config, flush_s, ros_imu=ros_imu, observer=observer)
     try:
         while True:
             if stop():
@@ -181,13 +193,14 @@ SIX = [("z up", (0, 0, 1)), ("z down", (0, 0, -1)), ("x up", (1, 0, 0)), ("x dow
 def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
            say: Callable[[str], None], stop: Callable[[], bool] = lambda: False,
            still_timeout_s: float = 120.0, repeat_deg: float = 20.0,
-           ros_imu: bool = False) -> CaptureStats:
+           ros_imu: bool = False,
+           observer: Callable[[Chunk, CaptureStats], None] | None = None) -> CaptureStats:
     """Guided pose capture: tell the user how to place the sensor, wait until it is still,
     record ``samples_per_pose`` samples, check it stayed still and is a new orientation, and
     annotate the pose. ``say`` shows instructions (the console, or a test script)."""
     from imucal.algo.six_position import orientation_of
 
-    rec = Recorder(path, source.config, ros_imu=ros_imu)
+    rec = Recorder(path, source.config, ros_imu=ros_imu, observer=observer)
     plan = SIX if mode == "six-position" else [(f"pose {i + 1}", None) for i in range(poses)]
     ups: list[np.ndarray] = []
     k = 0

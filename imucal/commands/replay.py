@@ -1,0 +1,72 @@
+"""`imucal replay`: stream a recorded session to the live Foxglove view at real speed."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from imucal.commands import _live
+from imucal.commands.common import console, warn
+from imucal.errors import ImucalError
+
+
+def replay_cmd(
+    session: Annotated[Path, typer.Argument(help="A session .mcap (from `imucal capture` or "
+                                            "`imucal simulate`).", show_default=False)],
+    live: Annotated[bool, typer.Option("--live", help="Serve the session to a live Foxglove "
+                                       "view (docs/live-view.md).",
+                                       rich_help_panel="Live view")] = False,
+    speed: Annotated[float, typer.Option(help="× real time (on the device clock).")] = 1.0,
+    wait: Annotated[bool, typer.Option("--wait/--no-wait", help="Start when the first viewer "
+                                       "subscribes (default), or at once.")] = True,
+    live_port: _live.LivePort = 8765,
+    live_host: _live.LiveHost = "127.0.0.1",
+) -> None:
+    """Replay a recorded session into the live view, with the channels of `capture --live`.
+
+    The samples go out as they fall due on the device clock (divided by --speed), carrying the
+    recording's own times; a simulated session also shows its true attitude. Ctrl-C stops."""
+    from imucal.io.load import is_session_file
+    from imucal.live.replay import replay
+    from imucal.session.reader import read_session
+
+    if not live:
+        raise ImucalError("imucal replay streams to the live view only: add --live "
+                          "(then connect Foxglove to the printed URL)")
+    if not session.exists():
+        raise ImucalError(f"{session} does not exist")
+    if not is_session_file(session):
+        raise ImucalError(f"{session} is not a session .mcap; replay reads sessions only")
+    if not speed > 0:
+        raise ImucalError(f"--speed must be a positive number (× real time), not {speed}")
+    s = read_session(session)
+    if s.samples == 0:
+        raise ImucalError(f"{session} holds no samples: nothing to replay")
+    live_settings = _live.settings(live_host, live_port)
+    view = _live.start(s.config, live_settings, mode="replay", speed=speed,
+                       total_samples=s.samples, with_truth=s.truth is not None)
+    stopping = {"flag": False}
+
+    def on_signal(signum, frame):
+        stopping["flag"] = True
+
+    old = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        if wait:
+            console.print("waiting for a viewer to subscribe (--no-wait starts at once) …")
+            view.wait_for_viewer(stop=lambda: stopping["flag"])
+        st = replay(s, view, speed, stop=lambda: stopping["flag"])
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        _live.finish(view, recording=False)
+    if st.ended_by not in ("done", ""):
+        warn(f"replay {st.ended_by} after {st.samples:,} of {s.samples:,} samples")
+    console.print(f"replayed {session}: {st.samples:,} samples, {st.device_s:.1f} s at "
+                  f"{speed:g}× real time")
+
+
+def register(app) -> None:
+    app.command("replay")(replay_cmd)

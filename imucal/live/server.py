@@ -1,0 +1,371 @@
+"""The live view: a Foxglove WebSocket server (the ``foxglove-sdk`` package) fed from a capture
+or a replay through a bounded queue.
+
+The capture loop only hands each chunk to :meth:`LiveView.offer`, which copies references into
+a queue bounded in samples and returns at once; a thread of its own encodes the messages, runs
+the live attitude filter and talks to the server. When that thread falls behind (a starved
+CPU), ``offer`` skips the chunk for the view and counts it (``view_dropped``); the recording
+never waits for the view. A viewer that reads too slowly loses its own oldest messages in the
+server's per-viewer buffer (``LiveSettings.backlog_messages``), again without touching the
+recording. See docs/live-view.md.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from imucal import mpu6050
+from imucal.errors import ImucalError
+from imucal.live import messages as lm
+from imucal.live.attitude import LiveAttitude
+from imucal.live.settings import DEFAULT_LIVE, LiveSettings
+from imucal.session import schema as ss
+from imucal.session.model import SensorConfig
+
+
+@dataclass
+class LiveReport:
+    """What the view did: samples it published and samples it skipped."""
+
+    published: int = 0
+    view_dropped: int = 0
+    url: str = ""
+
+
+@dataclass
+class _Item:
+    raw: np.ndarray
+    counter: np.ndarray
+    device_time_us: np.ndarray
+    time_ns: np.ndarray
+    stats: object
+    truth_q: np.ndarray | None
+
+
+class _BoundedQueue:
+    """Chunks waiting for the view, at most ``max_samples`` samples; ``put`` never blocks."""
+
+    def __init__(self, max_samples: int) -> None:
+        self.max_samples = max_samples
+        self.items: deque[_Item] = deque()
+        self.queued = 0
+        self.dropped = 0
+        self.closed = False
+        self.cond = threading.Condition()
+
+    def put(self, item: _Item) -> bool:
+        n = len(item.counter)
+        with self.cond:
+            if self.closed or self.queued + n > self.max_samples:
+                self.dropped += n
+                return False
+            self.items.append(item)
+            self.queued += n
+            self.cond.notify()
+        return True
+
+    def take(self, timeout: float) -> list[_Item] | None:
+        """Everything waiting (waits up to ``timeout`` for something); None once closed and
+        empty."""
+        with self.cond:
+            if not self.items and not self.closed:
+                self.cond.wait(timeout)
+            if not self.items:
+                return None if self.closed else []
+            out = list(self.items)
+            self.items.clear()
+            self.queued = 0
+            return out
+
+    def count_dropped(self, n: int) -> None:
+        with self.cond:
+            self.dropped += n
+
+    def close(self) -> None:
+        with self.cond:
+            self.closed = True
+            self.cond.notify()
+
+
+class LiveView:
+    """Serve a live Foxglove view of one sensor configuration.
+
+    ``mode`` is "capture" or "replay"; ``poses_planned`` the number of guided poses (if any);
+    ``with_truth`` adds the simulator's true attitude (replays of simulated sessions);
+    ``speed`` and ``total_samples`` describe a replay for its status messages."""
+
+    def __init__(self, config: SensorConfig, settings: LiveSettings = DEFAULT_LIVE, *,
+                 mode: str = "capture", poses_planned: int | None = None,
+                 with_truth: bool = False, speed: float | None = None,
+                 total_samples: int | None = None) -> None:
+        settings.validate()
+        try:
+            import foxglove
+            from foxglove import channels as fch
+            from foxglove.websocket import ServerListener
+        except ImportError:
+            raise ImucalError("--live needs the foxglove-sdk package: pip install foxglove-sdk"
+                              ) from None
+        self.settings = settings
+        self.config = config
+        self.mode = mode
+        self.poses_planned = poses_planned
+        self.speed = speed
+        self.total_samples = total_samples
+        rate = float(config.rate_hz) if config.rate_hz and config.rate_hz > 0 else 100.0
+        self.attitude = LiveAttitude(rate)
+        self.attitude.warm_up()  # compile before the first chunk waits for it
+        self.queue = _BoundedQueue(max(256, int(settings.queue_s * rate)))
+        self.instruction = ""
+        self.published = 0
+        self._last_item: _Item | None = None
+        self._ctx = foxglove.Context()
+        self.subscribed = threading.Event()
+        """Set when a viewer first subscribes to a channel."""
+        event = self.subscribed
+
+        class _Listener(ServerListener):
+            def on_subscribe(self, client, channel) -> None:
+                event.set()
+
+        try:
+            self.server = foxglove.start_server(
+                name=settings.name, host=settings.host, port=settings.port,
+                context=self._ctx, message_backlog_size=settings.backlog_messages,
+                server_listener=_Listener())
+        except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types
+            raise ImucalError(f"cannot serve the live view on {settings.host}:{settings.port} "
+                              f"({exc}); choose another --live-port or --live-host") from None
+        self.port = int(self.server.port)
+        meta = {"rate_hz": str(config.rate_hz), "accel_range_g": str(config.accel_range_g),
+                "gyro_range_dps": str(config.gyro_range_dps), "source": config.source}
+        self.raw_ch = foxglove.Channel(
+            lm.RAW_TOPIC, message_encoding="cdr", context=self._ctx, metadata=meta,
+            schema=foxglove.Schema(name=ss.SAMPLE_SCHEMA, encoding="ros2msg",
+                                   data=ss.SAMPLE_MSGDEF.encode()))
+        self.si_ch = foxglove.Channel(
+            lm.SI_TOPIC, message_encoding="cdr", context=self._ctx, metadata=meta,
+            schema=foxglove.Schema(name=lm.SI_SCHEMA, encoding="ros2msg",
+                                   data=lm.SI_MSGDEF.encode()))
+        self.tf_ch = fch.FrameTransformChannel(lm.TF_TOPIC, context=self._ctx)
+        self.truth_ch = fch.FrameTransformChannel(lm.TRUTH_TF_TOPIC, context=self._ctx) \
+            if with_truth else None
+        self.board_ch = fch.SceneUpdateChannel(lm.BOARD_TOPIC, context=self._ctx)
+        self.state_ch = foxglove.Channel(lm.STATE_TOPIC, schema=lm.STATE_SCHEMA,
+                                         context=self._ctx)
+        self.status_ch = foxglove.Channel(lm.STATUS_TOPIC, schema=lm.STATUS_SCHEMA,
+                                          context=self._ctx)
+        self._raw_size = ss.SAMPLE_PAYLOAD.itemsize
+        self._q: np.ndarray | None = None
+        self._si_size = lm.SI_PAYLOAD.itemsize
+        self._next = {"tf": 0.0, "state": 0.0, "status": 0.0, "board": 0.0}
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._work, name="imucal-live", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ capture side
+    @property
+    def url(self) -> str:
+        return f"ws://{self.settings.host}:{self.port}"
+
+    @property
+    def view_dropped(self) -> int:
+        return self.queue.dropped
+
+    def offer(self, chunk, stats, time_ns: np.ndarray | None = None,
+              truth_q: np.ndarray | None = None) -> None:
+        """Hand a chunk (``raw``, ``counter``, ``device_time_us``) and the capture's statistics
+        to the view; returns at once and never raises. ``time_ns``: the samples' times (default:
+        now for the last sample, earlier ones by the device clock)."""
+        try:
+            n = len(chunk.counter)
+            if n == 0:
+                return
+            dev = np.asarray(chunk.device_time_us, np.int64)
+            if time_ns is None:
+                time_ns = time.time_ns() - (dev[-1] - dev) * 1000
+            self.queue.put(_Item(chunk.raw, chunk.counter, chunk.device_time_us,
+                                 np.asarray(time_ns, np.int64), copy.copy(stats), truth_q))
+        except Exception:  # noqa: BLE001 - the view must never break a recording
+            self.queue.count_dropped(len(getattr(chunk, "counter", ())))
+
+    def wait_for_viewer(self, stop=lambda: False, grace_s: float = 0.5) -> bool:
+        """Block until a viewer subscribes (then ``grace_s`` more, for the rest of its
+        subscriptions) or ``stop()``; True when a viewer came."""
+        while not self.subscribed.wait(0.1):
+            if stop():
+                return False
+        time.sleep(grace_s)
+        return True
+
+    def say(self, text: str) -> None:
+        """A guided-capture instruction, shown in the state messages."""
+        self.instruction = str(text)
+
+    def close(self) -> LiveReport:
+        """Send what is queued, a last status, and stop the server."""
+        self.queue.close()
+        self._thread.join(timeout=5.0)
+        try:
+            self._publish_status(time.time_ns(), final=True)
+            time.sleep(0.3)  # let the server send it before it closes the connections
+        except Exception:  # noqa: BLE001
+            pass
+        self.server.stop()
+        return LiveReport(self.published, self.queue.dropped, self.url)
+
+    # ------------------------------------------------------------------ the view's thread
+    def _work(self) -> None:
+        while True:
+            items = self.queue.take(timeout=0.05)
+            if items is None:
+                return
+            try:
+                for it in items:
+                    self._publish(it)
+                self._periodic()
+            except Exception as exc:  # noqa: BLE001 - keep serving; the recording goes on
+                self.error = f"{type(exc).__name__}: {exc}"
+                self.queue.count_dropped(sum(len(it.counter) for it in items))
+
+    def _publish(self, it: _Item) -> None:
+        cfg = self.config
+        n = len(it.counter)
+        ts = it.time_ns.tolist()
+        if self.raw_ch.has_sinks():
+            data = lm.raw_messages(it.raw, it.counter, it.device_time_us)
+            s = self._raw_size
+            log = self.raw_ch.log
+            for i in range(n):
+                log(data[i * s:(i + 1) * s], log_time=ts[i])
+        accel = it.raw[:, 0:3] * cfg.accel_scale
+        gyro = it.raw[:, 4:7] * cfg.gyro_scale
+        if self.si_ch.has_sinks():
+            temp = mpu6050.temperature_c(it.raw[:, 3].astype(np.float64))
+            data = lm.si_messages(it.device_time_us, it.counter, accel, gyro, temp)
+            s = self._si_size
+            log = self.si_ch.log
+            for i in range(n):
+                log(data[i * s:(i + 1) * s], log_time=ts[i])
+        q, _ = self.attitude.update(gyro, accel, np.asarray(it.device_time_us, float) * 1e-6)
+        self.published += n
+        self._last_item = it
+        if len(q):
+            self._q = q[-1]
+        t_last = ts[-1]
+        if len(q) and t_last >= self._next["tf"]:
+            period = 1e9 / self.settings.attitude_hz  # on a grid of periods, unless behind
+            nxt = self._next["tf"] + period
+            self._next["tf"] = nxt if nxt > t_last - period else t_last + period
+            self.tf_ch.log(_transform(q[-1], t_last, lm.SENSOR_FRAME), log_time=t_last)
+            if self.truth_ch is not None and it.truth_q is not None and len(it.truth_q) \
+                    and np.all(np.isfinite(it.truth_q[-1])):
+                self.truth_ch.log(_transform(it.truth_q[-1], t_last, lm.TRUTH_FRAME),
+                                  log_time=t_last)
+
+    def _periodic(self) -> None:
+        it = self._last_item
+        if it is None:
+            return
+        t = int(it.time_ns[-1])
+        now = time.monotonic()
+        if now >= self._next["state"]:
+            self._next["state"] = now + 1.0 / self.settings.state_hz
+            self._publish_state(it, t)
+        if now >= self._next["status"]:
+            self._next["status"] = now + 1.0 / self.settings.status_hz
+            self._publish_status(t)
+        if now >= self._next["board"]:  # again every second, for viewers that join later
+            self._next["board"] = now + 1.0
+            self.board_ch.log(_board(t), log_time=t)
+
+    def _publish_state(self, it: _Item, t: int) -> None:
+        st = it.stats
+        msg: dict = {"device_time_s": float(it.device_time_us[-1]) * 1e-6,
+                     "still": bool(getattr(st, "still", False)),
+                     "temperature_c": round(float(mpu6050.temperature_c(float(it.raw[-1, 3]))), 3),
+                     "filter_at_rest": self.attitude.at_rest,
+                     "gyro_bias_dps": [round(math.degrees(b), 4) for b in self.attitude.bias],
+                     "poses_recorded": int(getattr(st, "poses", 0)),
+                     "poses_planned": self.poses_planned,
+                     "instruction": self.instruction}
+        q = self._q
+        if q is not None:
+            from imucal.algo import quaternion as quat
+
+            r, p, y = quat.to_euler(np.asarray(q)[None, :])
+            msg.update(roll_deg=round(float(np.degrees(r[0])), 3),
+                       pitch_deg=round(float(np.degrees(p[0])), 3),
+                       yaw_deg=round(float(np.degrees(y[0])), 3))
+        self.state_ch.log(lm.json_bytes(msg), log_time=t)
+
+    def _publish_status(self, t: int, final: bool = False) -> None:
+        it = self._last_item
+        st = it.stats if it is not None else None
+        samples = int(getattr(st, "samples", 0))
+        msg = {"mode": self.mode,
+               "rate_hz": round(float(getattr(st, "rate_hz", 0.0)), 2),
+               "samples": samples,
+               "dropped": int(getattr(st, "dropped", 0)),
+               "overflows": int(getattr(st, "overflows", 0)),
+               "view_dropped": int(self.queue.dropped),
+               "view_queued": int(self.queue.queued),
+               "elapsed_s": round(float(getattr(st, "elapsed_s", 0.0)), 3),
+               "device_s": round(float(getattr(st, "device_s", 0.0)), 3),
+               "progress": (round(samples / self.total_samples, 4)
+                            if self.total_samples else None),
+               "speed": self.speed,
+               "final": final}
+        self.status_ch.log(lm.json_bytes(msg), log_time=t)
+
+
+def _transform(q: np.ndarray, t_ns: int, child: str):
+    """The attitude as a FrameTransform world → sensor frame (q rotates sensor vectors into the
+    world frame, docs/conventions.md §2: the sensor frame's orientation in the world)."""
+    from foxglove.messages import FrameTransform, Quaternion, Timestamp, Vector3
+
+    return FrameTransform(timestamp=Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000),
+                          parent_frame_id=lm.WORLD_FRAME, child_frame_id=child,
+                          translation=Vector3(x=0.0, y=0.0, z=0.0),
+                          rotation=Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]),
+                                              w=float(q[0])))
+
+
+def _board(t_ns: int):
+    """A GY-521-sized board (x along its long side) drawn in the sensor frame, 10× enlarged."""
+    from foxglove.messages import (
+        Color,
+        CubePrimitive,
+        Pose,
+        Quaternion,
+        SceneEntity,
+        SceneUpdate,
+        Timestamp,
+        Vector3,
+    )
+
+    cube = CubePrimitive(pose=Pose(position=Vector3(x=0.0, y=0.0, z=0.0),
+                                   orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                         size=Vector3(x=0.21, y=0.16, z=0.016),
+                         color=Color(r=0.1, g=0.35, b=0.8, a=0.85))
+    ent = SceneEntity(timestamp=Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000),
+                      frame_id=lm.SENSOR_FRAME, id="board", frame_locked=True, cubes=[cube])
+    return SceneUpdate(entities=[ent])
+
+
+def prepare() -> None:
+    """Before a capture opens its device: check the SDK is there and compile (or load) the live
+    filter, so that starting the view later takes milliseconds."""
+    try:
+        import foxglove  # noqa: F401
+    except ImportError:
+        raise ImucalError("--live needs the foxglove-sdk package: pip install foxglove-sdk"
+                          ) from None
+    LiveAttitude(100.0).warm_up()
