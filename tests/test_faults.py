@@ -427,3 +427,68 @@ def test_repair_salvages_chunks_after_a_damaged_one(tmp_path, capsys):
     assert "Recovered 800 samples" in out and "CRC" in out, out
     s = read_session(tmp_path / "fixed.mcap")
     assert not s.truncated and s.samples == 800 and np.array_equal(s.raw, raw[200:])
+
+
+# ----------------------------------------------------------------------------- 2: captures
+def test_capture_never_replaces_a_recording(tmp_path, capsys):
+    from imucal.session.reader import read_session
+    from imucal.session.writer import SessionWriter
+
+    out = tmp_path / "f.mcap"
+    args = ("capture", "--source", "sim", "--duration", "0.3", "--speed", "20", "-o", out)
+    code, _, err = cli(capsys, *args)
+    assert code == 0, err
+    first = out.read_bytes()
+    code, _, err = cli(capsys, *args)
+    assert code == 2 and "already exists" in err and "--force" in err, err
+    assert out.read_bytes() == first
+    code, _, err = cli(capsys, *args, "--force")
+    assert code == 0, err
+    assert out.read_bytes() != first and read_session(out).samples > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.mcap"]
+    # a capture in progress holds its file locked: another one cannot replace it
+    live = SessionWriter(tmp_path / "live.mcap", SensorConfig())
+    try:
+        code, _, err = cli(capsys, "capture", "--source", "sim", "--duration", "0.3", "--speed",
+                           "20", "-o", tmp_path / "live.mcap", "--force")
+        assert code == 2 and "being recorded" in err, err
+        with pytest.raises(ImucalError, match="being written"):
+            SessionWriter(tmp_path / "live.mcap", SensorConfig())
+    finally:
+        live.close()
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("--duration", "0"), "--duration 0 is out of range"),
+    (("--speed", "0"), "--speed 0 is out of range"),
+    (("--baud", "-1"), "--baud -1 is out of range"),
+    (("--rate", "nan"), "--rate nan is out of range"),
+    (("--duration", "1e12"), "between 0.001 and 604800"),
+])
+def test_capture_bounds(args, needle, tmp_path, capsys):
+    code, _, err = cli(capsys, "capture", "--source", "sim", "-o", tmp_path / "x.mcap", *args)
+    assert code == 2 and needle in err and err.count("\n") == 1, err
+    assert not (tmp_path / "x.mcap").exists()
+
+
+# ----------------------------------------------------------------------------- 11: markup
+def test_user_strings_are_never_rich_markup(tmp_path, capsys):
+    from imucal.session.writer import SessionWriter
+
+    d = tmp_path / "a["
+    d.mkdir()
+    p = d / "]x[bold].mcap"
+    with SessionWriter(p, SensorConfig(host="[/]", note="[red]x")) as w:
+        n = 3000
+        rng = np.random.default_rng(0)
+        still = np.array([[0, 0, 16384, 0, 0, 0, 0]]) + rng.integers(-20, 20, (n, 7))
+        w.write_samples(still.astype(np.int16),
+                        np.arange(n, dtype=np.uint32), np.arange(n, dtype=np.uint64) * 10_000,
+                        np.arange(n, dtype=np.uint64) * 10_000_000)
+    code, out, err = cli(capsys, "info", p)
+    assert code == 0, err
+    assert "]x[bold].mcap" in out and "[/]" in out
+    for args in (("fuse", p, "-o", d / "]att.csv"), ("export", p, "-o", d / "]e.csv"),
+                 ("drift", p, "--kalibr", d / "]imu.yaml")):
+        code, out, err = cli(capsys, *args)
+        assert code == 0 and "a[/]" in out, (args, out, err)

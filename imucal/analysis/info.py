@@ -51,6 +51,8 @@ def describe(path: str | Path, units: CsvUnits | None = None,
             "has_truth": session.truth is not None,
             "truth_params": bool(session.truth_params),
             "poses": len(session.poses),
+            "verified": session.config.source != "serial-text",
+            # text lines carry no CRC: only their form and range were checked at capture
         }
         if session.samples == 0:
             info.update(samples=0, duration_s=0.0, rate_hz=None, dropped=0,

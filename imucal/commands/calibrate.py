@@ -8,6 +8,7 @@ from typing import Annotated
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from imucal import mpu6050
@@ -120,7 +121,7 @@ def calibrate_cmd(
         return
     _print_table(result, obj)
     if output is not None:
-        console.print(f"[green]wrote[/] {output}")
+        console.print(f"[green]wrote[/] {escape(str(output))}")
 
 
 def _pm(v: float, s: float | None, fmt: str) -> str:
@@ -129,7 +130,7 @@ def _pm(v: float, s: float | None, fmt: str) -> str:
 
 def _print_table(r, obj: dict) -> None:
     g0 = mpu6050.G0
-    t = Table(title=f"{r.source}: {r.method}-position calibration, {len(r.intervals)} poses "
+    t = Table(title=f"{escape(str(r.source))}: {r.method}-position calibration, {len(r.intervals)} poses "
               f"({r.interval_source}), g = {r.gravity:.5f} m/s²", title_justify="left")
     t.add_column("accelerometer")
     for ax in "xyz":

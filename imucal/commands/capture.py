@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from imucal.commands import _live
 from imucal.commands.common import RosImuFlag, console, warn
@@ -49,6 +50,9 @@ def capture_cmd(
                                        rich_help_panel="Live view")] = False,
     live_port: _live.LivePort = 8765,
     live_host: _live.LiveHost = "127.0.0.1",
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace an existing recording at -o (the old file stays until the new "
+        "one is complete).")] = False,
 ) -> None:
     """Record an MPU-6050 into a session file, with a live display.
 
@@ -71,10 +75,23 @@ def capture_cmd(
         addr = int(address, 0)
     except ValueError:
         raise ImucalError(f"--address {address!r} is not a number (0x68 or 0x69)") from None
+    _check_bounds(baud=baud, rate=rate, duration=duration, speed=speed, poses=poses,
+                  samples_per_pose=samples_per_pose)
     if output.exists() and output.suffix.lower() != ".mcap":
         raise ImucalError(f"{output} exists and is not a session; choose another name")
+    if output.exists() and not force:
+        raise ImucalError(f"{output} already exists ({output.stat().st_size:,} bytes): a capture "
+                          "never replaces a recording; choose another name, or add --force to "
+                          "replace it")
     output.parent.mkdir(parents=True, exist_ok=True)
     live_settings = _live.settings(live_host, live_port) if live else None
+    target, held = output, None
+    if output.exists():  # --force: record beside it, replace it only when the new one is done
+        held = _lock_existing(output)
+        target = output.with_name(f"{output.stem}.partial{output.suffix}")
+        if target.exists():
+            raise ImucalError(f"{target} exists (an interrupted --force capture?); repair or "
+                              "remove it first")
 
     if source == "serial":
         if port is None:
@@ -118,16 +135,22 @@ def capture_cmd(
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
         if guided is not None:
-            stats = cap.guided(src, output, guided, poses, samples_per_pose, say=say,
+            stats = cap.guided(src, target, guided, poses, samples_per_pose, say=say,
                                stop=lambda: stopping["flag"], ros_imu=ros_imu,
                                observer=observer)
         else:
-            stats = _record_live(cap, src, output, duration, lambda: stopping["flag"], ros_imu,
+            stats = _record_live(cap, src, target, duration, lambda: stopping["flag"], ros_imu,
                                  observer)
     finally:
         signal.signal(signal.SIGTERM, old)
         if view is not None:
             _live.finish(view)
+    if target != output:
+        import os
+
+        os.replace(target, output)
+    if held is not None:
+        held.close()
     for e in dict.fromkeys(stats.events):
         warn(e)
     how = {"duration": "duration reached", "stopped": "stopped", "interrupted": "interrupted",
@@ -135,8 +158,43 @@ def capture_cmd(
     if stats.ended_by.startswith("device gone"):
         warn(f"the device disconnected ({stats.ended_by[13:]}); the file holds everything "
              "received before")
-    console.print(f"[green]wrote[/] {output}: {stats.samples:,} samples, {stats.dropped} "
+    console.print(f"[green]wrote[/] {escape(str(output))}: {stats.samples:,} samples, "
+                  f"{stats.dropped} "
                   f"dropped, {stats.overflows} FIFO overflow(s), {stats.poses} pose(s); {how}")
+
+
+CAPTURE_BOUNDS = {"baud": (1, 4_000_000), "rate": (0.1, 8000.0), "duration": (0.001, 7 * 86400.0),
+                  "speed": (0.01, 1000.0), "poses": (1, 200), "samples_per_pose": (1, 1_000_000)}
+"""Accepted ranges of capture's numeric options (a week at most; the MPU-6050 samples at up to
+8 kHz; the simulator runs at most 1000× real time)."""
+
+
+def _check_bounds(**values) -> None:
+    import math
+
+    for name, v in values.items():
+        if v is None:
+            continue
+        lo, hi = CAPTURE_BOUNDS[name]
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+            opt = "--" + name.replace("_", "-")
+            raise ImucalError(f"{opt} {v:g} is out of range: it must be between {lo:g} and "
+                              f"{hi:g}")
+
+
+def _lock_existing(path: Path):
+    """Hold an exclusive lock on a recording we are about to replace: refused while another
+    capture is writing it."""
+    import fcntl
+
+    f = open(path, "rb")  # noqa: SIM115 - closed by the caller after the replacement
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise ImucalError(f"{path} is being recorded by another imucal capture; wait for it "
+                          "to finish or choose another name") from None
+    return f
 
 
 def _record_live(cap, src, output, duration, stop, ros_imu: bool = False,
@@ -146,7 +204,7 @@ def _record_live(cap, src, output, duration, stop, ros_imu: bool = False,
 
     def table(s):
         t = Table(show_header=False, box=None)
-        t.add_row("recording", str(output))
+        t.add_row("recording", escape(str(output)))
         t.add_row("elapsed", f"{s.elapsed_s:.1f} s" + (f" / {duration:g} s" if duration else ""))
         if duration:
             frac = min(1.0, s.device_s / duration)

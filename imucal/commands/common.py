@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from imucal.io.imu_csv import DEFAULT_CSV_UNITS
 from imucal.io.imu_csv import AccelUnit as AccelUnitName
@@ -128,7 +129,7 @@ def _plain(v):
 
 
 def warn(message: str) -> None:
-    err_console.print(f"[yellow]warning:[/] {message}", soft_wrap=True)
+    err_console.print(f"[yellow]warning:[/] {escape(str(message))}", soft_wrap=True)
 
 
 LOG_REFERENCE = "log"

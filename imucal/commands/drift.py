@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from imucal.commands.common import (
@@ -84,7 +85,7 @@ def drift_cmd(
         return
     _print(result)
     if kalibr is not None:
-        console.print(f"[green]wrote[/] {kalibr}")
+        console.print(f"[green]wrote[/] {escape(str(kalibr))}")
 
 
 def _fmt(v, scale: float, fmt: str) -> str:
@@ -92,7 +93,7 @@ def _fmt(v, scale: float, fmt: str) -> str:
 
 
 def _print(r) -> None:
-    console.print(f"{r.source}: {r.samples:,} samples, {r.duration_s / 3600:.2f} h at "
+    console.print(f"{escape(str(r.source))}: {r.samples:,} samples, {r.duration_s / 3600:.2f} h at "
                   f"{r.rate_hz:.2f} Hz, {r.dropped} dropped in {r.segments} segment(s)")
     rows = {
         "gyro": [("mean (bias), deg/s", "mean", 180 / math.pi, "%.4f"),
@@ -129,7 +130,7 @@ def _print(r) -> None:
                   "the longest τ; ± : the 68 % interval from the Allan curve's degrees of "
                   "freedom")
     for w in result_notes(r):
-        console.print(f"  {w}")
+        console.print(f"  {escape(str(w))}")
 
 
 def result_notes(r) -> list[str]:

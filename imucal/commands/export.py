@@ -7,6 +7,7 @@ from typing import Annotated
 
 import numpy as np
 import typer
+from rich.markup import escape
 
 from imucal.commands.common import (
     ACCEL_RANGE,
@@ -58,12 +59,12 @@ def export_cmd(
         raise ImucalError(f"{session.name} has no ground truth; drop --reference")
     with atomic_output(output) as tmp:
         write_imu_csv(tmp, data)
-    msg = f"[green]wrote[/] {output} ({data.n} samples)"
+    msg = f"[green]wrote[/] {escape(str(output))} ({data.n} samples)"
     if reference is not None:
         ok = np.isfinite(data.truth_q[:, 0])
         with atomic_output(reference) as tmp:
             write_reference_csv(tmp, data.t[ok], data.truth_q[ok])
-        msg += f" and {reference} ({int(ok.sum())} reference attitudes)"
+        msg += f" and {escape(str(reference))} ({int(ok.sum())} reference attitudes)"
     console.print(msg)
 
 

@@ -8,6 +8,7 @@ from typing import Annotated
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from imucal.commands.common import (
@@ -126,8 +127,8 @@ def fuse_cmd(
         print_json(obj)
         return
     for n in result.notes:
-        console.print(f"  note: {n}")
-    console.print(f"{data.name}: {method}, {data.n:,} samples over {data.duration_s:.1f} s")
+        console.print(f"  note: {escape(str(n))}")
+    console.print(f"{escape(data.name)}: {method}, {data.n:,} samples over {data.duration_s:.1f} s")
     if rmse is not None:
         console.print(f"  inclination RMSE against ground truth: [bold]{rmse:.3f}°[/]")
     if result.bias is not None:
@@ -139,7 +140,7 @@ def fuse_cmd(
                   f"{np.round(np.degrees(dr.mean(axis=0)), 4).tolist()} deg/s")
     warn(YAW_NOTE)
     if output is not None:
-        console.print(f"[green]wrote[/] {output}")
+        console.print(f"[green]wrote[/] {escape(str(output))}")
 
 
 def _bias_json(t: np.ndarray, bias, sigma, max_points: int = 200) -> dict | None:
@@ -214,7 +215,7 @@ def sweep_cmd(
         print_json(obj)
         return
     against = "against ground truth" if q_true is not None else "reference-free score"
-    t = Table(title=f"{data.name}: {method} sweep ({against})", title_justify="left")
+    t = Table(title=f"{escape(data.name)}: {method} sweep ({against})", title_justify="left")
     t.add_column(res.parameter, justify="right")
     if res.equivalent_time_constant_s is not None:
         t.add_column("T = K·dt/(1−K), s", justify="right")

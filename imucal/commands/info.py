@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from rich.markup import escape
 from rich.table import Table
 
 from imucal.commands.common import (
@@ -53,7 +54,7 @@ def info_cmd(
     if json_out:
         print_json(info)
         return
-    t = Table(title=f"{session.name}", show_header=False, title_justify="left")
+    t = Table(title=escape(session.name), show_header=False, title_justify="left")
     t.add_column(style="bold")
     t.add_column()
     rate = f"{info['rate_hz']:.3f} Hz" if info["rate_hz"] else "-"
@@ -102,11 +103,14 @@ def info_cmd(
                 rows.append((key, log["metadata"][key]))
         rows += [("note", n) for n in log["notes"]]
     if info["format"].startswith("imucal"):
-        state = "[red]truncated[/]" if info["truncated"] else "complete"
+        state = "truncated" if info["truncated"] else "complete"
         rows.append(("file", f"{info['file_bytes']:,} bytes, {info['compression'] or 'no'} "
                      f"compression, {state}"))
-    for k, v in rows:
-        t.add_row(k, str(v))
+        if info.get("source") == "serial-text":
+            rows.append(("verified", "no: text lines carry no CRC; only their form and range "
+                         "were checked"))
+    for k, v in rows:  # every value as text: paths and metadata are never markup
+        t.add_row(k, escape(str(v)), style="red" if k == "file" and info["truncated"] else None)
     console.print(t)
     if log is not None:
         _print_sources(log)

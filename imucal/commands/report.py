@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from imucal.commands.common import (
     ACCEL_RANGE,
@@ -100,9 +101,10 @@ def report_cmd(
     if summary is not None:
         with atomic_output(summary) as tmp:
             write_summary(tmp, summary_rows(content, raw.name))
-    console.print(f"[green]wrote[/] {output}" + (f" and {summary}" if summary else ""))
+    console.print(f"[green]wrote[/] {escape(str(output))}"
+                  + (f" and {escape(str(summary))}" if summary else ""))
     if content.calibration_note and content.calibration is None and raw.poses:
-        console.print(f"  note: no calibration section: {content.calibration_note}")
+        console.print(f"  note: no calibration section: {escape(content.calibration_note)}")
 
 
 def demo_cmd(

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from imucal.commands.common import RosImuFlag, console
@@ -71,7 +72,7 @@ def simulate_cmd(
                           progress=lambda k: progress.update(task, completed=k), ros_imu=ros_imu)
     cfg = sim.config
     console.print(
-        f"[green]wrote[/] {output}: {scenario}, {n} samples, "
+        f"[green]wrote[/] {escape(str(output))}: {scenario}, {n} samples, "
         f"{n / sim.true_rate:.1f} s at {cfg.rate_hz:g} Hz (±{cfg.accel_range_g} g, "
         f"±{cfg.gyro_range_dps} deg/s, DLPF {cfg.dlpf_cfg}), "
         f"{len(sim.pose_annotations())} pose annotation(s), ground truth included"
