@@ -400,8 +400,10 @@ def test_capture_cli(tmp_path):
     proc = run_cli("capture", "--source", "sim", "--speed", "50", "--duration", "4", "-o", out)
     assert "duration reached" in proc.stdout
     assert read_session(out).samples > 350
-    assert_one_line_error(run_cli("capture", "-o", out, check=False), "--port")
-    assert_one_line_error(run_cli("capture", "--port", "/dev/nonexistent-tty", "-o", out,
+    assert_one_line_error(run_cli("capture", "-o", out, check=False), "already exists")
+    other = tmp_path / "other.mcap"
+    assert_one_line_error(run_cli("capture", "-o", other, check=False), "--port")
+    assert_one_line_error(run_cli("capture", "--port", "/dev/nonexistent-tty", "-o", other,
                                   check=False), "cannot open")
 
 

@@ -492,3 +492,48 @@ def test_user_strings_are_never_rich_markup(tmp_path, capsys):
                  ("drift", p, "--kalibr", d / "]imu.yaml")):
         code, out, err = cli(capsys, *args)
         assert code == 0 and "a[/]" in out, (args, out, err)
+
+
+# ----------------------------------------------------------------------------- 10: numba cache
+def test_kernels_compile_when_no_cache_can_be_written(monkeypatch):
+    from numba.core import caching
+
+    from imucal._numba import njit
+
+    monkeypatch.setattr(caching.CacheImpl, "_locator_classes", [])  # nowhere to write
+
+    def twice(x):
+        return 2 * x
+
+    with pytest.raises(RuntimeError, match="cannot cache"):  # what numba itself does
+        from numba import njit as numba_njit
+
+        numba_njit(cache=True)(twice)
+    assert njit(cache=True, nogil=True)(twice)(21) == 42
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to run as an unprivileged user")
+def test_analysis_runs_with_unwritable_site_and_home(tmp_path):
+    """A service account: cannot write the installed package's __pycache__ nor its HOME."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    code = ("import numpy as np; from imucal.algo.attitude import kernels as k; "
+            "import inspect; fs = [v for v in vars(k).values() if hasattr(v, 'py_func')]; "
+            "print(len(fs))")
+    env = {"HOME": "/nonexistent", "PATH": "/usr/bin:/bin", "PYTHONPATH": str(root),
+           "NUMBA_CACHE_DIR": "", "PYTHONDONTWRITEBYTECODE": "1"}
+
+    def run(src: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", src], capture_output=True, text=True,
+                              env=env, preexec_fn=lambda: os.setuid(65534), timeout=300, cwd="/")
+
+    try:
+        probe = run("import imucal, numba")
+    except PermissionError:
+        probe = None
+    if probe is None or probe.returncode != 0:
+        pytest.skip("this interpreter or checkout is not readable by an unprivileged user")
+    proc = run(code)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert int(proc.stdout.strip()) > 0
