@@ -43,6 +43,7 @@ def _register() -> None:
         drift,
         export,
         fuse,
+        import_log,
         info,
         repair,
         replay,
@@ -50,8 +51,8 @@ def _register() -> None:
         simulate,
     )
 
-    for module in (capture, simulate, info, calibrate, drift, fuse, report, export, repair,
-                   replay):
+    for module in (capture, simulate, import_log, info, calibrate, drift, fuse, report, export,
+                   repair, replay):
         module.register(app)
 
 

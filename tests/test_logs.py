@@ -344,3 +344,128 @@ def _type_id(path: Path, name: str) -> int:
     from pymavlink import DFReader
 
     return DFReader.DFReader_binary(str(path)).name_to_id[name]
+
+
+# ------------------------------------------------------------------ ROS 2 bags in
+def _write_bag(path: Path, topics: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+               storage: str = "mcap", frame: str = "imu_link", orientation=None) -> None:
+    """A rosbag2 with sensor_msgs/msg/Imu topics: topic → (t_ns, accel N×3, gyro N×3)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    Imu = ts.types["sensor_msgs/msg/Imu"]
+    Header = ts.types["std_msgs/msg/Header"]
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    Quaternion = ts.types["geometry_msgs/msg/Quaternion"]
+    Vector3 = ts.types["geometry_msgs/msg/Vector3"]
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=8, storage_plugin=plugin) as w:
+        for topic, (t_ns, acc, gyr) in topics.items():
+            con = w.add_connection(topic, Imu.__msgtype__, typestore=ts)
+            for i, t in enumerate(t_ns):
+                q = orientation[i] if orientation is not None else (0.0, 0.0, 0.0, 1.0)
+                cov = np.zeros(9)
+                cov[0] = 0.0 if orientation is not None else -1.0
+                msg = Imu(header=Header(stamp=Time(sec=int(t // 10**9), nanosec=int(t % 10**9)),
+                                        frame_id=frame),
+                          orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+                          orientation_covariance=cov,
+                          angular_velocity=Vector3(x=gyr[i, 0], y=gyr[i, 1], z=gyr[i, 2]),
+                          angular_velocity_covariance=np.zeros(9),
+                          linear_acceleration=Vector3(x=acc[i, 0], y=acc[i, 1], z=acc[i, 2]),
+                          linear_acceleration_covariance=np.zeros(9))
+                w.write(con, int(t), ts.serialize_cdr(msg, Imu.__msgtype__))
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_ros2_bag_reads_exactly(tmp_path, storage):
+    from imucal.logs import SourceSelection, read_log
+
+    rng = np.random.default_rng(3)
+    n = 400
+    t0 = 1_700_000_000 * 10**9
+    fast = (t0 + np.arange(n) * 5_000_000, rng.normal(0, 1, (n, 3)) + [0, 0, 9.81],
+            rng.normal(0, 0.01, (n, 3)))
+    t_slow = np.delete(t0 + np.arange(n // 2) * 10_000_000, [50, 51, 52])  # 3 lost
+    slow = (t_slow, rng.normal(0, 1, (t_slow.size, 3)), rng.normal(0, 1, (t_slow.size, 3)))
+    bag = tmp_path / "bag"
+    _write_bag(bag, {"/imu/data": fast, "/camera/imu": slow}, storage)
+    data = read_log(bag)  # a bag folder; the highest rate by default
+    assert data.log_info["source"]["topic"] == "/imu/data" and data.n == n
+    assert np.array_equal(data.accel, fast[1]) and np.array_equal(data.gyro, fast[2])
+    assert np.allclose(data.t, (fast[0] - t0) * 1e-9) and data.rate_hz == pytest.approx(200)
+    assert data.ros_topic == "/imu/data" and data.log_info["source"]["device_id"] == "imu_link"
+    other = read_log(bag, SourceSelection(topic="/camera/imu"))
+    assert other.n == t_slow.size and other.dropped == 3 and len(other.gaps) == 1
+    assert np.array_equal(other.gyro, slow[2])
+    assert read_log(bag, SourceSelection(imu=0)).log_info["source"]["topic"] == "/camera/imu"
+    if storage == "mcap":  # the .mcap file alone, too
+        files = list(bag.glob("*.mcap"))
+        assert read_log(files[0]).n == n
+
+
+def test_ros2_bag_orientation_is_the_log_reference(tmp_path):
+    from imucal.algo import quaternion as quat
+    from imucal.logs import read_log
+
+    n = 200
+    t = 10**18 + np.arange(n) * 10_000_000
+    roll = np.radians(np.linspace(-20, 20, n))
+    q_wxyz = quat.from_euler(roll, 0 * roll, 0 * roll)
+    acc = quat.rotate_inverse(q_wxyz, np.array([0, 0, 9.81]))
+    _write_bag(tmp_path / "bag", {"/imu": (t, acc, np.zeros((n, 3)))},
+               orientation=q_wxyz[:, [1, 2, 3, 0]])
+    data = read_log(tmp_path / "bag")
+    assert np.allclose(data.log_reference_q, q_wxyz, atol=1e-12)
+    out = json.loads(run_cli("fuse", tmp_path / "bag", "--method", "accel", "--reference",
+                             "log", "--json").stdout)
+    assert out["inclination_rmse_deg"] < 1e-6  # the accelerometer's tilt is the orientation
+
+
+def test_session_ros_imu_topic_reads_like_a_bag(tmp_path):
+    out = tmp_path / "s.mcap"
+    run_cli("simulate", "static", "-o", out, "--duration", "5", "--ros-imu")
+    native = load_imu(out)
+    from imucal.logs.common import SourceSelection
+
+    as_ros = load_imu(out, selection=SourceSelection(topic="/imu/data"))
+    assert np.array_equal(as_ros.accel, native.accel) and as_ros.n == native.n
+
+
+# ------------------------------------------------------------------ import
+@needs_data
+def test_import_a_ulog_and_a_dataflash_log(tmp_path):
+    from imucal.logs import SourceSelection, read_log
+
+    ulg = FLIGHT / "sample_logging_tagged_and_default_params.ulg"
+    out = tmp_path / "imported.mcap"
+    res = json.loads(run_cli("import", ulg, "-o", out, "--ros-imu", "--json").stdout)
+    log = read_log(ulg)
+    sess = load_imu(out)
+    assert sess.n == log.n == 2028 == res["samples"]
+    assert np.abs(sess.accel - log.accel).max() <= res["max_error_accel_mps2"] + 1e-12
+    assert res["max_error_accel_mps2"] <= 0.5 * 2 * 9.80665 / 32768 + 1e-12  # half a count
+    assert np.abs(sess.gyro - log.gyro).max() <= res["max_error_gyro_rads"] + 1e-12
+    assert np.array_equal(sess.gaps, log.gaps)  # the counter keeps the log's gaps
+    assert np.allclose(sess.t, log.t, atol=1e-4)
+    s = read_session(out)
+    meta = s.metadata["imucal.import"]
+    assert meta["ver_hw"] == "PX4_SITL" and meta["format"] == "PX4 ULog"
+    assert "(x, −y, −z)" in meta["frame"] and s.config.source == "import:PX4 ULog"
+    msgs = _any_reader_messages(out)  # ROS tools open the imported session
+    assert len(msgs["/imu/data"]) == 2028
+    imu = json.loads(run_cli("info", out, "--json").stdout)
+    assert imu["imported"]["file"] == ulg.name
+
+    bin_out = tmp_path / "bin.mcap"
+    run_cli("import", FLIGHT / "test.BIN", "-o", bin_out, "--imu", "1")
+    b = load_imu(bin_out)
+    src = read_log(FLIGHT / "test.BIN", SourceSelection(imu=1))
+    assert b.n == 45 and np.allclose(b.temp, src.temp, atol=1 / 340)  # °C in TEMP_OUT counts
+    assert read_session(bin_out).metadata["imucal.import"]["source"].endswith("IMU2[1]")
+    no_temp = tmp_path / "appended.mcap"
+    run_cli("import", FLIGHT / "sample_appended_multiple.ulg", "-o", no_temp)
+    assert load_imu(no_temp).temp is None  # the log had none: not invented
+    assert_one_line_error(run_cli("import", ROOT / "sample_logs" / "static.mcap", "-o",
+                                  tmp_path / "x.mcap", check=False), "not a flight log")

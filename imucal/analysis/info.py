@@ -53,6 +53,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
             "poses": len(session.poses),
             "verified": session.config.source != "serial-text",
             # text lines carry no CRC: only their form and range were checked at capture
+            "imported": session.metadata.get("imucal.import"),
         }
         if session.samples == 0:
             info.update(samples=0, duration_s=0.0, rate_hz=None, dropped=0,

@@ -89,6 +89,11 @@ def info_cmd(
                                            for c in info["channels"])))
     rows.append(("ground truth", "yes" if info["has_truth"] else "no"))
     rows.append(("pose annotations", str(info["poses"])))
+    imported = info.get("imported")
+    if imported:
+        rows.append(("imported from", f"{imported.get('file', '')} ({imported.get('source', '')})"))
+        rows.append(("frame", imported.get("frame", "")))
+        rows.append(("quantisation", imported.get("quantisation", "")))
     log = info.get("log")
     if log is not None:
         rows.insert(2, ("frame", log["frame"]))

@@ -91,6 +91,8 @@ def from_session(session: Session, name: str = "") -> ImuData:
     accel = raw[:, 0:3] * cfg.accel_scale
     gyro = raw[:, 4:7] * cfg.gyro_scale
     temp = mpu6050.temperature_c(raw[:, 3].astype(np.float64))
+    if session.metadata.get("imucal.import", {}).get("temperature") == "none":
+        temp = None  # imported from a log without temperature (imucal/logs/import_session.py)
     sat = np.concatenate([raw[:, 0:3], raw[:, 4:7]], axis=1)
     saturated = (sat == 32767) | (sat == -32768)
     rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz

@@ -108,6 +108,8 @@ class LogImu:
     """How the samples were made (conversions, interpolations)."""
     warnings: list[str] = field(default_factory=list)
     """Damage: corrupt or truncated parts, dropouts (printed as warnings by the commands)."""
+    t_base_ns: int = 0
+    """The log clock at t_s = 0, ns (ROS bags: the first stamp, so that t_s keeps µs resolution)."""
     topics: list[str] = field(default_factory=list)
     """Every topic / message type the log holds (for `info` and for errors)."""
 
@@ -223,7 +225,8 @@ def to_imu_data(log: LogImu, name: str):
         "sources": [s.to_json() for s in log.sources],
         "frame": log.frame,
         "time_base": log.time_base,
-        "t0_log_s": float(t[0]),
+        "t0_log_s": log.t_base_ns * 1e-9 + float(t[0]),
+        "t0_log_ns": int(log.t_base_ns + round(float(t[0]) * 1e9)),
         "attitude": log.attitude_topic or None,
         "metadata": log.metadata,
         "topics": log.topics,

@@ -118,14 +118,15 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                 if stamp.size and (stamp == 0).all():
                     stamp = np.array(log_ns, np.int64)
                     notes.append(f"{topic}: header stamps are zero; using the bag's log times")
-                t = stamp * 1e-9
+                base = int(stamp.min()) if stamp.size else 0
+                t = (stamp - base) * 1e-9
                 rate, dur, gaps = describe_stream(np.sort(t))
                 src = Source(topic, inst, int(t.size), rate, True, True, False, dur, gaps,
                              (topic,))
                 if d["frame"]:
                     src.device_id = d["frame"]
                 sources.append(src)
-                streams[id(src)] = (t, d)
+                streams[id(src)] = (t, d, base)
     except (AnyReaderError, OSError, ValueError, KeyError) as exc:
         raise ImucalError(f"{name}: not a readable ROS bag ({type(exc).__name__}: {exc})"
                           ) from None
@@ -135,7 +136,7 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     src = choose([s for s in sources if id(s) in streams] or sources, sel, name, topics)
     if id(src) not in streams:
         raise ImucalError(f"{name}: no sensor_msgs/msg/Imu topic {sel.topic!r}")
-    t, d = streams[id(src)]
+    t, d, base = streams[id(src)]
     att_t = att_q = None
     has_q = (d["qcov"] != -1) & (np.linalg.norm(d["q"], axis=1) > 0.5)
     if has_q.any():
@@ -146,6 +147,7 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                   sources=sources, format="ros2 bag",
                   frame=f"sensor_msgs/Imu frame {d['frame'] or '(none)'} taken as the sensor "
                   "frame (ROS bodies are FLU: +g on z when level, no conversion)",
-                  time_base="header.stamp, s since the Unix epoch", attitude_t_s=att_t,
+                  time_base="header.stamp (ns since the Unix epoch)", attitude_t_s=att_t,
                   attitude_q=att_q, attitude_topic=src.topic + ".orientation" if att_q is not None
-                  else "", metadata=meta, notes=notes, warnings=warns, topics=topics)
+                  else "", metadata=meta, notes=notes, warnings=warns, topics=topics,
+                  t_base_ns=base)

@@ -1,0 +1,70 @@
+"""`imucal import`: a flight log (PX4 ULog, ArduPilot DataFlash, ROS 2 bag) as an imucal session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from imucal.commands.common import (
+    ImuInstance,
+    InputPath,
+    JsonFlag,
+    LogTopic,
+    RosImuFlag,
+    console,
+    load_input,
+    print_json,
+)
+from imucal.errors import ImucalError
+
+
+def import_cmd(
+    log: InputPath,
+    output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.mcap).",
+                                         show_default=False)],
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
+    ros_imu: RosImuFlag = False,
+    compression: Annotated[str, typer.Option(help="Chunk compression: lz4, zstd or none.")]
+    = "lz4",
+    json_out: JsonFlag = False,
+) -> None:
+    """Write a flight log's IMU source as an imucal session, with where it came from.
+
+    The session records the log's board, software, sensor ids, logged rates and the relevant
+    parameters (metadata record imucal.import); the samples are in imucal's sensor frame
+    (FRD logs converted as x, −y, −z), stored as counts at the finest MPU-6050 ranges that hold
+    them (the largest rounding error is printed). --ros-imu adds the standard
+    sensor_msgs/msg/Imu channel /imu/data for ROS tools."""
+    from imucal.io.output import atomic_output, check_outputs
+    from imucal.logs.import_session import import_log
+
+    if compression not in ("lz4", "zstd", "none"):
+        raise ImucalError("--compression must be lz4, zstd or none")
+    check_outputs({"-o": output}, [log])
+    data = load_input(log, imu=imu, topic=topic)
+    if data.log_info is None:
+        raise ImucalError(f"{log.name} is not a flight log (.ulg, .bin, ROS 2 bag): sessions and "
+                          "CSVs are read directly by every command")
+    with atomic_output(output) as tmp:
+        res = import_log(data, tmp, ros_imu=ros_imu,
+                         compression="" if compression == "none" else compression,
+                         source_file=log.name)
+    obj = {"output": str(output), "samples": res.samples, "source": res.source,
+           "accel_range_g": res.accel_range_g, "gyro_range_dps": res.gyro_range_dps,
+           "max_error_accel_mps2": res.max_error_accel_mps2,
+           "max_error_gyro_rads": res.max_error_gyro_rads, "ros_imu": ros_imu,
+           "metadata": res.metadata}
+    if json_out:
+        print_json(obj)
+        return
+    console.print(f"[green]wrote[/] {output}: {res.samples:,} samples of {res.source} "
+                  f"(±{res.accel_range_g} g, ±{res.gyro_range_dps} deg/s counts; rounding ≤ "
+                  f"{res.max_error_accel_mps2:.2g} m/s², {res.max_error_gyro_rads:.2g} rad/s)"
+                  + (", with /imu/data" if ros_imu else ""))
+
+
+def register(app) -> None:
+    app.command("import")(import_cmd)

@@ -1,0 +1,102 @@
+"""`imucal import`: a flight log's IMU source as an imucal session (docs/flight-logs.md).
+
+A session stores int16 counts at MPU-6050 full-scale ranges (docs/session-format.md), so the SI
+samples are quantised at the finest ranges that hold them; the largest rounding error is
+reported and recorded. The device counter numbers the sample instants on the log's median
+period (a gap in the log is a jump in the counter), ``device_time_us`` is the log's own time
+stamp, and the MCAP log time is that same instant in ns (on the log's time base: since boot for
+PX4/ArduPilot, the Unix epoch for ROS bags).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from imucal import mpu6050
+from imucal.errors import ImucalError
+from imucal.session.model import SensorConfig
+
+IMPORT_METADATA = "imucal.import"
+"""Metadata record of an imported session: where the samples came from (string → string)."""
+NO_TEMPERATURE = "none"
+"""``imucal.import`` ``temperature`` value when the log had none (the channel's counts are 0)."""
+
+
+@dataclass
+class ImportResult:
+    path: Path
+    samples: int
+    accel_range_g: int
+    gyro_range_dps: int
+    max_error_accel_mps2: float
+    max_error_gyro_rads: float
+    source: str
+    metadata: dict[str, str]
+
+
+def finest_range(peak: float, ranges: tuple[int, ...], scale) -> int:
+    """The smallest full-scale range whose int16 counts hold ``peak`` (SI)."""
+    for r in sorted(ranges):
+        if peak < 32767 * scale(r):
+            return r
+    return max(ranges)
+
+
+def counter_from_times(t: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Sample numbers on the median period: rounded, strictly increasing (uint32)."""
+    c = np.rint(t * rate_hz).astype(np.int64)
+    k = np.arange(c.size)
+    c = np.maximum.accumulate(c - k) + k  # a repeated number moves on by one
+    return (c - c[0]).astype(np.uint32)
+
+
+def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = "lz4",
+               source_file: str = "") -> ImportResult:
+    """Write the ImuData of a flight log (``imucal.logs.read_log``) as a session."""
+    from imucal.session.writer import SessionWriter
+
+    if data.log_info is None:
+        raise ImucalError("imucal import reads flight logs (.ulg, .bin, ROS 2 bags); a session "
+                          "or CSV needs no import")
+    if not data.rate_hz > 0:
+        raise ImucalError(f"{data.name}: the source has no sample rate (fewer than 2 samples)")
+    peak_a = float(np.abs(data.accel).max())
+    peak_g = float(np.abs(data.gyro).max())
+    ar = finest_range(peak_a, mpu6050.ACCEL_RANGES, mpu6050.accel_scale)
+    gr = finest_range(peak_g, mpu6050.GYRO_RANGES, mpu6050.gyro_scale)
+    sa, sg = mpu6050.accel_scale(ar), mpu6050.gyro_scale(gr)
+    raw = np.zeros((data.n, 7), np.int16)
+    raw[:, 0:3] = np.clip(np.rint(data.accel / sa), -32768, 32767)
+    raw[:, 4:7] = np.clip(np.rint(data.gyro / sg), -32768, 32767)
+    if data.temp is not None:
+        raw[:, 3] = np.clip(np.rint((data.temp - 36.53) * 340.0), -32768, 32767)
+    err_a = float(np.abs(raw[:, 0:3] * sa - data.accel).max())
+    err_g = float(np.abs(raw[:, 4:7] * sg - data.gyro).max())
+    info = data.log_info
+    counter = counter_from_times(data.t, data.rate_hz)
+    log_ns = (np.int64(info["t0_log_ns"]) + np.rint(data.t * 1e9).astype(np.int64)).astype(
+        np.uint64)
+    dev_us = log_ns // np.uint64(1000)
+    meta = dict(info["metadata"])
+    meta.update({
+        "file": source_file or data.name, "format": info["format"],
+        "source": data.source, "frame": info["frame"], "time_base": info["time_base"],
+        "t0_log_s": f"{info['t0_log_s']:.6f}", "attitude": info["attitude"] or "",
+        "temperature": "°C from the log" if data.temp is not None else NO_TEMPERATURE,
+        "quantisation": f"±{ar} g / ±{gr} deg/s counts; largest rounding {err_a:.3g} m/s², "
+                        f"{err_g:.3g} rad/s",
+        "samples": str(data.n), "gaps": str(len(data.gaps)),
+    })
+    board = meta.get("ver_hw") or meta.get("firmware") or ""
+    config = SensorConfig(accel_range_g=ar, gyro_range_dps=gr, dlpf_cfg=-1, smplrt_div=-1,
+                          rate_hz=round(float(data.rate_hz), 6), source=f"import:{info['format']}",
+                          firmware_version=meta.get("ver_sw", meta.get("firmware", "")),
+                          device=f"{board} {info['source']['topic']}".strip(),
+                          note=f"imported from {source_file or data.name} ({data.source})")
+    with SessionWriter(output, config, ros_imu=ros_imu, compression=compression) as w:
+        w.add_metadata(IMPORT_METADATA, meta)
+        w.write_samples(raw, counter, dev_us, log_ns)
+    return ImportResult(output, data.n, ar, gr, err_a, err_g, data.source, meta)
