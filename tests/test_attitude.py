@@ -252,9 +252,10 @@ def test_quaternion_filter_kernel_equals_reference():
     t = np.cumsum(rng.uniform(0.009, 0.011, n))
     g = rng.normal(0, 0.01, (n, 3)) + [0.01, -0.02, 0.005]
     g[500:1000] += np.sin(t[500:1000])[:, None] * [0.5, -0.3, 0.2]
-    g[1100:] += [0.0, 0.0, 0.05]  # steady, but turning: must fail the gate
+    g[1100:] += [0.0, 0.0, 0.15]  # steady, but turning: must fail the gate
     a = np.array([0.3, -0.2, 9.8]) + rng.normal(0, 0.05, (n, 3))
     a[500:1000] += rng.normal(0, 1.0, (500, 3))
+    a[1100:] *= 1.05  # a banked turn: |a| above g while turning about the vertical
     q0 = quat.normalize(np.array([1.0, 0.02, -0.01, 0.3]))
     s = DEFAULT_QUATERNION
     c = QuaternionCoefficients.from_settings(s, t)
@@ -268,8 +269,10 @@ def test_quaternion_filter_kernel_equals_reference():
         assert np.allclose(fast.bias, ref.bias, atol=1e-12)
         assert np.allclose(fast.bias_sigma, ref.bias_sigma, atol=1e-12)
         assert np.array_equal(fast.rest, ref.rest)
+        assert np.array_equal(fast.turning, ref.turning)
         if fixed is None:  # rest at the start is used; the steady turn is not
             assert fast.rest[:400].any() and not fast.rest[1100 + 200:].any()
+            assert fast.turning[1200:].all() and not fast.turning[:500].any()
 
 
 def test_bias_estimate_within_truth_on_a_flight(flight):
@@ -349,3 +352,61 @@ def test_scalar_quaternion_kernels_equal_the_array_api():
     assert np.allclose([q_rotate(*x, *y) for x, y in zip(a, v, strict=True)], quat.rotate(a, v),
                        rtol=0, atol=1e-14)
     assert np.allclose([q_exp(*x) for x in r], quat.from_rotvec(r), rtol=0, atol=1e-15)
+
+
+@pytest.fixture(scope="module")
+def drone(tmp_path_factory):
+    p = tmp_path_factory.mktemp("drone") / "drone.mcap"
+    simulate(SimSettings(scenario="drone", seed=3, duration_s=70.0, vibration_g=2.0)).write(p)
+    return load_imu(p)
+
+
+def test_drone_coordinated_turns_and_vibration(drone):
+    """2 g rotor vibration, hovers that keep turning, long coordinated turns (the accelerometer
+    reads g/cos φ along the body z axis, i.e. "level"): the accelerometer-only tilt is off by
+    the bank in the turns; the quaternion filter and the smoother leave the turns out and stay
+    well below VQF, which follows the accelerometer there."""
+    from imucal.io.calibration_file import Calibration, apply_calibration
+
+    tp = drone.truth_params
+    d = apply_calibration(drone, Calibration(
+        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
+        np.array(tp["gyro_bias"]), np.array(tp["gyro_calibration"]["matrix"]), 9.81))
+    rm = {m: inclination_rmse_deg(fuse(d, fuse_settings(m)).q, d.truth_q)
+          for m in ("accel", "vqf", "vqf-offline", "quaternion", "smoother")}
+    assert rm["accel"] > 5, rm  # the turns are there, and hard
+    assert rm["quaternion"] < 0.5 * rm["vqf"], rm
+    assert rm["smoother"] < 0.5 * rm["vqf-offline"], rm
+    for m in ("quaternion", "smoother"):
+        r = fuse(d, fuse_settings(m))
+        assert np.all(np.isfinite(r.bias_sigma)) and np.abs(r.bias).max() < 0.02, m
+
+
+def test_multirotor_turn_is_coordinated():
+    """The drone scenario's turn: specific force along the body z axis at g/cos φ, and the body
+    rate equal to the attitude's derivative."""
+    from imucal.sim import trajectory as tj
+
+    zero = tj.Sines(np.zeros(3), np.ones(3), np.zeros(3))
+    v, rate = 12.0, np.radians(20.0)
+    m = tj.Multirotor(yaw0=0.3, turns=[tj.RateProfile(5.0, 3.0, 10.0, rate)], turn_speed=[v],
+                      pirouettes=[tj.RateProfile(25.0, 2.0, 5.0, -0.2)], wobble_roll=zero,
+                      wobble_pitch=zero, wobble_accel=[zero, zero, zero],
+                      motor_hz=np.full(4, 150.0), vib_accel_amp=np.zeros((4, 2, 3)),
+                      vib_gyro_amp=np.zeros((4, 2, 3)), vib_phase=np.zeros((4, 2, 3)),
+                      t_arm=1.0, t_takeoff=3.0, duration=40.0, gravity=9.81)
+    t = np.arange(0, 40, 0.001)
+    mo = m.evaluate(t)
+    f = quat.rotate_inverse(mo.q, mo.accel + [0, 0, 9.81])
+    assert np.abs(f[:, :2]).max() < 1e-9
+    steady = (t > 9) & (t < 17)
+    bank = np.arctan(v * rate / 9.81)
+    assert np.allclose(f[steady, 2], 9.81 / np.cos(bank), rtol=1e-9)
+    dq = quat.multiply(quat.conjugate(mo.q[:-1]), mo.q[1:])
+    implied = quat.to_rotvec(dq) / 0.001
+    mid = 0.5 * (mo.omega[:-1] + mo.omega[1:])
+    assert np.abs(implied - mid).max() < 1e-5
+    # the yaw turned by the integral of the rate profiles
+    _, _, yaw = quat.to_euler(mo.q[-1:])
+    expect = 0.3 + rate * (3.0 + 10.0) - 0.2 * (2.0 + 5.0)
+    assert np.angle(np.exp(1j * (yaw[0] - expect))) == pytest.approx(0.0, abs=1e-9)

@@ -17,8 +17,11 @@ def simulate_cmd(
     scenario: Annotated[str, typer.Argument(
         help="static (a long still recording for drift/Allan), six-position (axis up/down "
         "poses), multi-position (N poses of random orientation with hand moves between them), "
-        "or flight (smooth ±60° roll/pitch manoeuvres with linear acceleration and motor "
-        "vibration).", show_default=False)],
+        "flight (smooth ±60° roll/pitch manoeuvres with linear acceleration and motor "
+        "vibration), drone (a multirotor: idling on the ground, then hovers that keep turning, "
+        "long coordinated turns, rotor vibration of 0.5–3 g at 80–250 Hz aliased by the DLPF, "
+        "a warming sensor) or preflight (a multirotor standing on the ground, motors idling).",
+        show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.mcap).",
                                          show_default=False)],
     seed: Annotated[int, typer.Option(help="Random seed: the same seed gives the same sensor "
@@ -38,6 +41,12 @@ def simulate_cmd(
     latitude: Annotated[float, typer.Option(
         help="Latitude, deg: sets local gravity and the Earth-rate the gyro senses.")] = 50.45,
     gaps: Annotated[int, typer.Option(help="Dropouts to inject (1–50 samples each).")] = 0,
+    vibration_g: Annotated[float | None, typer.Option(
+        help="drone, preflight: rotor vibration amplitude at full throttle, g (default: drawn "
+        "within 0.5–3).", show_default=False)] = None,
+    motor_hz: Annotated[float | None, typer.Option(
+        help="drone, preflight: rotor vibration frequency, Hz (default: drawn within 80–250).",
+        show_default=False)] = None,
     ideal: Annotated[bool, typer.Option("--ideal", help="A sensor without offset, scale or "
                                         "cross-axis errors (noise stays).")] = False,
     compression: Annotated[str, typer.Option(help="Chunk compression: lz4, zstd or none.")]
@@ -58,6 +67,7 @@ def simulate_cmd(
         scenario=scenario, seed=seed, rate_hz=rate, duration_s=duration, poses=poses,
         samples_per_pose=samples_per_pose, dlpf_cfg=dlpf, accel_range_g=accel_range,
         gyro_range_dps=gyro_range, latitude_deg=latitude, gaps=gaps, errors=not ideal,
+        vibration_g=vibration_g, motor_hz=motor_hz,
     )
     from imucal.io.output import atomic_output
 

@@ -35,7 +35,7 @@ from imucal.sim.sensor_model import (
     white_sigma,
 )
 
-SCENARIOS = ("static", "six-position", "multi-position", "flight")
+SCENARIOS = ("static", "six-position", "multi-position", "flight", "drone", "preflight")
 INTERNAL_RATE_HZ = 1000.0
 BLOCK = 8192
 """Internal samples generated per block (fixed, so results do not depend on how they are read)."""
@@ -46,7 +46,12 @@ _DEFAULTS = {
     "six-position": (100.0, None, 2, 250),
     "multi-position": (100.0, None, 2, 250),
     "flight": (200.0, 120.0, 8, 500),  # manoeuvres of 8 s with 4 s hovers between them
+    "drone": (200.0, 180.0, 16, 500),  # rotor vibration, coordinated turns, turning hovers
+    "preflight": (200.0, 120.0, 16, 500),  # standing on the ground, motors idling
 }
+
+_DEFAULT_WARMUP_C = {"static": 0.0, "drone": 6.0, "preflight": 6.0}
+"""Self-heating after power-up, °C, where it is not 1.5 (motors and ESCs warm a drone's IMU)."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,12 @@ class SimSettings:
     """Number of dropouts (each losing 1–50 consecutive samples) to put in the stream."""
     start_time: str = "2026-01-01T00:00:00+00:00"
     """ISO 8601 time of the first sample."""
+    vibration_g: float | None = None
+    """drone, preflight: rotor vibration amplitude at full throttle, g (before the DLPF; the
+    sum over motors and harmonics on the strongest axis); default drawn within 0.5–3 g."""
+    motor_hz: float | None = None
+    """drone, preflight: rotor vibration frequency at full throttle, Hz (default drawn within
+    80–250 Hz); idling on the ground, 40 % of it."""
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS:
@@ -109,6 +120,10 @@ class SimSettings:
             raise ImucalError("gravity must be positive (m/s²)")
         if self.gaps < 0 or self.jitter_us < 0:
             raise ImucalError("gaps and timestamp jitter cannot be negative")
+        if self.vibration_g is not None and not 0.0 <= self.vibration_g <= 16.0:
+            raise ImucalError("--vibration-g must be within 0..16 g")
+        if self.motor_hz is not None and not 10.0 <= self.motor_hz <= 480.0:
+            raise ImucalError("--motor-hz must be within 10..480 Hz (the internal clock is 1 kHz)")
 
 
 DEFAULT_SIM = SimSettings()
@@ -137,7 +152,7 @@ class Simulation:
             rate_hz=s.rate_hz or rate,
             accel_range_g=s.accel_range_g or arange,
             gyro_range_dps=s.gyro_range_dps or grange,
-            warmup_c=(0.0 if s.scenario == "static" else 1.5) if s.warmup_c is None
+            warmup_c=_DEFAULT_WARMUP_C.get(s.scenario, 1.5) if s.warmup_c is None
             else s.warmup_c,
         )  # validated again (SimSettings.__post_init__) with the scenario's defaults filled in
         assert s.rate_hz is not None and s.warmup_c is not None
@@ -204,6 +219,8 @@ class Simulation:
             holds[0] += 20.0  # an initial still period, as imu_tk and the detector expect
             moves = rng.uniform(2.0, 4.0, len(qs))
             return tj.pose_sequence(qs, labels, holds, moves, rng)
+        if s.scenario in ("drone", "preflight"):
+            return self._multirotor(s.duration_s or default_duration)
         # flight
         dur = s.duration_s or default_duration
         t_takeoff = min(5.0, 0.2 * dur)
@@ -229,6 +246,57 @@ class Simulation:
             duration=dur,
             hover=tj.Hover(t0=t_takeoff + 3.0),
         )
+
+    def _multirotor(self, dur: float) -> tj.Multirotor:
+        """The drone / preflight scenarios (a separate path: the other scenarios' draws are
+        untouched, so their sessions stay the same for a seed)."""
+        s, rng = self.settings, self.rng
+        vib_g = rng.uniform(0.5, 3.0) if s.vibration_g is None else s.vibration_g
+        f_m = rng.uniform(80.0, 250.0) if s.motor_hz is None else s.motor_hz
+        t_arm = min(3.0, 0.1 * dur)
+        flying = s.scenario == "drone"
+        t_takeoff = min(10.0, 0.2 * dur) if flying else 2.0 * dur
+        motors = f_m * (1.0 + rng.uniform(-0.02, 0.02, 4))
+        # per motor × harmonic × axis; z (thrust axis) strongest; second harmonic weaker
+        shape = rng.uniform(0.3, 1.0, (4, 2, 3)) * np.array([0.6, 0.6, 1.0]) \
+            * np.array([1.0, 0.5])[None, :, None]
+        acc_amp = vib_g * mpu6050.G0 * shape / shape[:, :, 2].sum()
+        gyr_amp = np.radians(1.5) * vib_g * rng.uniform(0.3, 1.0, (4, 2, 3)) / 4.0
+        phase = rng.uniform(0, 2 * np.pi, (4, 2, 3))
+        turns: list[tj.RateProfile] = []
+        speeds: list[float] = []
+        pirouettes: list[tj.RateProfile] = []
+        t = t_takeoff + 8.0  # a hover after take-off
+        while flying and t < dur - 10.0:
+            if rng.uniform() < 0.6:  # a long coordinated turn at 8–15 m/s, bank 15–35°
+                v = rng.uniform(8.0, 15.0)
+                bank = np.radians(rng.uniform(15.0, 35.0))
+                rate = rng.choice([-1.0, 1.0]) * self.gravity * np.tan(bank) / v
+                hold = rng.uniform(10.0, 30.0)
+                turns.append(tj.RateProfile(t, 3.0, hold, rate))
+                speeds.append(v)
+                t += hold + 6.0
+            else:  # a hover turning slowly in yaw: 3–20 deg/s
+                hold = rng.uniform(6.0, 15.0)
+                pirouettes.append(tj.RateProfile(t, 2.0, hold, rng.choice([-1.0, 1.0])
+                                                 * np.radians(rng.uniform(3.0, 20.0))))
+                t += hold + 4.0
+            t += rng.uniform(2.0, 6.0)  # hover between
+
+        def wobble(total: float) -> tj.Sines:
+            w = rng.uniform(0.3, 1.0, 3)
+            amp = total * w / w.sum() if flying else np.zeros(3)
+            return tj.Sines(amp, rng.uniform(0.1, 0.8, 3), rng.uniform(0, 2 * np.pi, 3),
+                            t_takeoff, 3.0)
+
+        return tj.Multirotor(
+            yaw0=rng.uniform(-np.pi, np.pi), turns=turns, turn_speed=speeds,
+            pirouettes=pirouettes, wobble_roll=wobble(np.radians(8.0)),
+            wobble_pitch=wobble(np.radians(8.0)),
+            wobble_accel=[wobble(1.0), wobble(1.0), wobble(0.5)], motor_hz=motors,
+            vib_accel_amp=acc_amp, vib_gyro_amp=gyr_amp, vib_phase=phase, t_arm=t_arm,
+            t_takeoff=t_takeoff, duration=dur, gravity=self.gravity,
+            poses=[] if flying else [tj.PoseSpan(0.0, dur, "still", np.array([0.0, 0.0, 1.0]))])
 
     def _gap_mask(self) -> np.ndarray | None:
         if self.settings.gaps <= 0 or self.n_out < 200:

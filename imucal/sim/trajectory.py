@@ -233,3 +233,123 @@ def fibonacci_sphere(n: int) -> np.ndarray:
     phi = np.pi * (1 + 5**0.5) * k
     rho = np.sqrt(1 - z * z)
     return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=-1)
+
+
+def min_jerk_integral(tau: np.ndarray) -> np.ndarray:
+    """∫₀^τ s(u) du of the minimum-jerk profile (0 before 0, τ − 1/2 after 1)."""
+    tau = np.asarray(tau, float)
+    c = np.clip(tau, 0.0, 1.0)
+    return np.where(tau > 1.0, tau - 0.5, c**4 * (2.5 - 3.0 * c + c * c))
+
+
+@dataclass(frozen=True)
+class RateProfile:
+    """A smoothed trapezoid of a rate: ramps up over ``ramp_s`` (minimum jerk) from ``t0``,
+    holds ``hold_s`` at ``rate``, ramps down. angle_rate_acc(t) → (angle, rate, its rate)."""
+
+    t0: float
+    ramp_s: float
+    hold_s: float
+    rate: float
+
+    def angle_rate_acc(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r = self.ramp_s
+        u1 = (t - self.t0) / r
+        u2 = (t - self.t0 - r - self.hold_s) / r
+        s1, d1, _ = min_jerk(u1)
+        s2, d2, _ = min_jerk(u2)
+        inside1 = (u1 > 0) & (u1 < 1)
+        inside2 = (u2 > 0) & (u2 < 1)
+        angle = self.rate * r * (min_jerk_integral(u1) - min_jerk_integral(u2))
+        rate = self.rate * (s1 - s2)
+        acc = self.rate / r * (np.where(inside1, d1, 0.0) - np.where(inside2, d2, 0.0))
+        return angle, rate, acc
+
+
+@dataclass
+class Multirotor:
+    """A multirotor's flight (scenario ``drone``) or its pre-flight stand (``preflight``):
+    still with the motors off until ``t_arm``, idling on the ground (vibration at
+    ``idle_level`` of full, at ``idle_fraction`` of the motor frequency) until ``t_takeoff``,
+    then flying: hovers that keep turning slowly in yaw (pirouettes), long coordinated turns
+    (banked so that the specific force stays along the body z axis: roll = −atan(v·ψ̇/g), with
+    the centripetal acceleration v·ψ̇ in the world frame), and small position-hold wobbles.
+
+    Rotor vibration: four motors at slightly different frequencies around ``motor_hz`` (beats),
+    each with a second harmonic; ``vib_accel_amp`` per motor × axis (m/s², body frame) and
+    ``vib_gyro_amp`` (rad/s). The chip's DLPF and decimation alias it as on real hardware."""
+
+    yaw0: float
+    turns: list[RateProfile]
+    """Coordinated turns (heading rate profiles, rad/s) and their speeds ``turn_speed``."""
+    turn_speed: list[float]
+    pirouettes: list[RateProfile]
+    wobble_roll: Sines
+    wobble_pitch: Sines
+    wobble_accel: list[Sines]
+    motor_hz: np.ndarray
+    """Per motor, Hz (full throttle)."""
+    vib_accel_amp: np.ndarray
+    """motor × harmonic × axis, m/s²."""
+    vib_gyro_amp: np.ndarray
+    """motor × harmonic × axis, rad/s."""
+    vib_phase: np.ndarray
+    """motor × harmonic × axis."""
+    t_arm: float
+    t_takeoff: float
+    duration: float
+    idle_level: float = 0.3
+    idle_fraction: float = 0.4
+    gravity: float = 9.81
+    poses: list[PoseSpan] = field(default_factory=list)
+
+    def _heading(self, t: np.ndarray):
+        psi = np.full(len(t), self.yaw0)
+        dpsi = np.zeros(len(t))
+        ddpsi = np.zeros(len(t))
+        a_c = np.zeros(len(t))
+        da_c = np.zeros(len(t))
+        for prof, v in zip(self.turns, self.turn_speed, strict=True):
+            a, r, dr = prof.angle_rate_acc(t)
+            psi += a
+            dpsi += r
+            ddpsi += dr
+            a_c += v * r
+            da_c += v * dr
+        for prof in self.pirouettes:
+            a, r, dr = prof.angle_rate_acc(t)
+            psi += a
+            dpsi += r
+            ddpsi += dr
+        return psi, dpsi, a_c, da_c
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        t = np.asarray(t, float)
+        psi, dpsi, a_c, da_c = self._heading(t)
+        g = self.gravity
+        bank = -np.arctan(a_c / g)
+        dbank = -(da_c / g) / (1.0 + (a_c / g) ** 2)
+        wr, dwr = self.wobble_roll.value_and_rate(t)
+        wp, dwp = self.wobble_pitch.value_and_rate(t)
+        r, dr = bank + wr, dbank + dwr
+        p, dp = wp, dwp
+        q = quat.from_euler(r, p, psi)
+        omega = quat.euler_rates_to_body(r, p, dr, dp, dpsi)
+        centripetal = np.stack([-np.sin(psi) * a_c, np.cos(psi) * a_c, np.zeros(len(t))], -1)
+        wobble = np.stack([ax.value_and_rate(t)[0] for ax in self.wobble_accel], axis=-1)
+        accel = centripetal + wobble
+        # vibration: envelope and motor frequency from off → idle → flight
+        arm, _, _ = min_jerk(t - self.t_arm)
+        fly, _, _ = min_jerk((t - self.t_takeoff) / 2.0)
+        level = arm * (self.idle_level + (1.0 - self.idle_level) * fly)
+        # phase = 2π∫f dt with f = f_m·(idle + (1 − idle)·fly(t)), exact
+        idle = self.idle_fraction
+        cycles = (idle * t[:, None] + (1 - idle) * 2.0 * min_jerk_integral(
+            (t - self.t_takeoff) / 2.0)[:, None]) * self.motor_hz[None, :]
+        harm = np.arange(1, self.vib_accel_amp.shape[1] + 1)
+        arg = 2 * np.pi * cycles[:, :, None, None] * harm[None, None, :, None] \
+            + self.vib_phase[None]
+        s = np.sin(arg)  # n × motor × harmonic × axis
+        vib_a = level[:, None] * np.einsum("nmha,mha->na", s, self.vib_accel_amp)
+        vib_g = level[:, None] * np.einsum("nmha,mha->na", s, self.vib_gyro_amp)
+        return Motion(q, omega, accel, vib_a, vib_g)

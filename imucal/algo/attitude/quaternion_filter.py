@@ -25,9 +25,16 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          its rate is far from the bias and fails the gate: the filter abstains instead of
          learning the turn rate as bias.
      The bias σ over time is √diag(P).
-  5. samples whose |a| is beyond ``reject_g``·g from g can be left out of the low-pass (off by
-     default: leaving out only the large peaks of a back-and-forth motion biases the average,
-     while the low-pass in frame I already removes linear accelerations that average out).
+  5. coordinated turns are left out: a turn banked φ reads g/cos φ along the body z axis, so
+     the accelerometer alone would call it level. While the accelerometer's norm averaged over
+     ``disturbance_tau_s`` exceeds the gravity seen when still by ``disturbance_mps2`` and the
+     rate about the vertical exceeds ``turn_rate_dps`` (a miscalibrated accelerometer's norm
+     changes with tilt, not with turning about the vertical), for ``disturbance_min_s``, the
+     low-pass is
+     set back to its state when the norm left g, and it, the correction and the motion bias
+     updates pause while the gyro carries the attitude — for at most ``disturbance_max_s``,
+     after which the accelerometer is trusted again. Back-and-forth motion does not trigger it
+     (its norm keeps coming back to g; it averages out in frame I).
 The attitude at sample k includes that sample's gyro and accelerometer readings.
 
 The compiled loop :func:`_filter` has a plain Python twin, :func:`filter_reference`, written
@@ -43,7 +50,9 @@ import numpy as np
 
 from imucal._numba import njit
 from imucal.algo import quaternion as quat
-from imucal.algo.attitude.kernels import _exp, _mul, _rot
+from imucal.algo.quaternion_kernels import q_exp as _exp
+from imucal.algo.quaternion_kernels import q_mul as _mul
+from imucal.algo.quaternion_kernels import q_rotate as _rot
 from imucal.mpu6050 import G0
 
 
@@ -82,8 +91,18 @@ class QuaternionFilterSettings:
     butterworth: bool = True
     """Low-pass: a second-order Butterworth at f_c = √2/(2πτ) (regular sampling), else two
     first-order stages."""
-    reject_g: float = 100.0
-    """Accelerometer samples with | |a| − g | > reject_g·g are left out of the low-pass."""
+    disturbance_mps2: float = 0.3
+    """|lp(a)| − g_still beyond which the accelerometer is left out while turning, m/s² (0:
+    never)."""
+    turn_rate_dps: float = 5.0
+    """Rate about the vertical (averaged like the norm) that makes it a turn, deg/s."""
+    disturbance_tau_s: float = 0.5
+    """Time constant of the accelerometer average whose norm is checked, s."""
+    disturbance_min_s: float = 3.0
+    """The norm must stay off for this long before the accelerometer is left out (and what
+    the low-pass took in since it left is taken back), s."""
+    disturbance_max_s: float = 60.0
+    """Longest time the accelerometer is left out in one stretch, s."""
     gravity_mps2: float = G0
 
 
@@ -92,9 +111,9 @@ DEFAULT_QUATERNION = QuaternionFilterSettings()
 # indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
 _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
 _TAU, _REST_MIN, _REST_TAU, _REST_SHORT, _REST_GYR, _REST_ACC = 5, 6, 7, 8, 9, 10
-_P0, _V, _W_MOTION, _W_VERT, _W_REST, _CLIP, _GATE2, _REJECT, _G, _ESTIMATE = range(11, 21)
-_GATE_VAR = 21
-_N_COEF = 22
+_P0, _V, _W_MOTION, _W_VERT, _W_REST, _CLIP, _GATE2, _DIST, _G, _ESTIMATE = range(11, 21)
+_GATE_VAR, _DIST_MAX, _DIST_TAU, _DIST_MIN, _TURN = 21, 22, 23, 24, 25
+_N_COEF = 26
 
 
 @dataclass(frozen=True)
@@ -122,7 +141,11 @@ class QuaternionCoefficients:
     rest_gate2: float
     rest_gate_var: float
     """Variance of the rest rate about the bias allowed besides P (σ_rest²), (rad/s)²."""
-    reject_g: float
+    disturbance_mps2: float
+    turn_rate_rad_s: float
+    disturbance_tau_s: float
+    disturbance_min_s: float
+    disturbance_max_s: float
     gravity_mps2: float
     estimate_bias: bool
 
@@ -142,7 +165,10 @@ class QuaternionCoefficients:
             bias_v_per_s=v_step / dt, w_motion=w_motion,
             w_vertical=w_motion / max(s.bias_vertical_forgetting, 1e-10),
             w_rest=p_rest ** 2 / v_step + p_rest, bias_clip_rad_s=math.radians(s.bias_clip_dps),
-            rest_gate2=s.rest_gate ** 2, rest_gate_var=p_rest, reject_g=s.reject_g,
+            rest_gate2=s.rest_gate ** 2, rest_gate_var=p_rest,
+            disturbance_mps2=s.disturbance_mps2, turn_rate_rad_s=math.radians(s.turn_rate_dps),
+            disturbance_tau_s=s.disturbance_tau_s,
+            disturbance_min_s=s.disturbance_min_s, disturbance_max_s=s.disturbance_max_s,
             gravity_mps2=s.gravity_mps2,
             estimate_bias=s.bias_estimation)
 
@@ -153,7 +179,10 @@ class QuaternionCoefficients:
         a[_REST_SHORT], a[_REST_GYR] = self.rest_short_tau_s, self.rest_gyro_rad_s
         a[_REST_ACC], a[_P0], a[_V] = self.rest_acc_mps2, self.bias_p0, self.bias_v_per_s
         a[_W_MOTION], a[_W_VERT], a[_W_REST] = self.w_motion, self.w_vertical, self.w_rest
-        a[_CLIP], a[_GATE2], a[_REJECT] = self.bias_clip_rad_s, self.rest_gate2, self.reject_g
+        a[_CLIP], a[_GATE2], a[_DIST] = self.bias_clip_rad_s, self.rest_gate2, self.disturbance_mps2
+        a[_DIST_MAX] = self.disturbance_max_s
+        a[_DIST_TAU], a[_DIST_MIN] = self.disturbance_tau_s, self.disturbance_min_s
+        a[_TURN] = self.turn_rate_rad_s
         a[_G], a[_ESTIMATE] = self.gravity_mps2, 1.0 if self.estimate_bias else 0.0
         a[_GATE_VAR] = self.rest_gate_var
         return a
@@ -169,6 +198,9 @@ class QuaternionFilterResult:
     """1σ of the bias estimate, N×3, rad/s (√diag P)."""
     rest: np.ndarray
     """Rest flags (rest updates of the bias), N."""
+    turning: np.ndarray | None = None
+    """Samples where the turn condition holds (accelerometer norm above g while turning about
+    the vertical; left out once it has held for disturbance_min_s), N."""
 
 
 @njit(cache=True, nogil=True)
@@ -186,14 +218,15 @@ def _inv3(m):
 
 
 @njit(cache=True, nogil=True)
-def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, out_p, out_rest):
+def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, out_p, out_rest,
+            out_turn):
     """The per-sample loop. Inputs gyr, acc (N×3), t (N); coefficients ``coef``
     (QuaternionCoefficients.as_array); initial state q0 (4), b0 (3), p0 (3, variances);
     ``fixed_bias`` (N×3, used when ``use_fixed``); outputs out_q (N×4), out_b, out_p (N×3),
-    out_rest (N)."""
+    out_rest, out_turn (N)."""
     n = gyr.shape[0]
     bq0, bq1, bq2, bqa1, bqa2 = coef[_B0], coef[_B1], coef[_B2], coef[_A1], coef[_A2]
-    tau, g, rej = coef[_TAU], coef[_G], coef[_REJECT]
+    tau, g_ref, dist = coef[_TAU], coef[_G], coef[_DIST]
     estimate = coef[_ESTIMATE] > 0.0 and not use_fixed
     gw, gx, gy, gz = 1.0, 0.0, 0.0, 0.0
     cw, cx, cy, cz = q0[0], q0[1], q0[2], q0[3]
@@ -227,17 +260,26 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
         s2[:] = x0
     xin = np.empty(m)
     y = np.empty(m)
+    y[:] = x0
+    snap1 = s1.copy()
+    snap2 = s2.copy()
+    snapy = y.copy()
     # rest detector: long and short low-passes of gyro and accelerometer
     rg = np.empty(3)
     rs = np.empty(3)
     ra = np.empty(3)
     rsa = np.empty(3)
+    rd = np.empty(3)
     for i in range(3):
         rg[i] = gyr[0, i]
         rs[i] = gyr[0, i]
         ra[i] = acc[0, i]
         rsa[i] = acc[0, i]
+        rd[i] = acc[0, i]
     rest_time = 0.0
+    steady_time = 0.0
+    dist_time = 0.0
+    wz = 0.0
     H = np.zeros((3, 3))
     e = np.zeros(3)
     w = np.zeros(3)
@@ -248,9 +290,11 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
         # --- rest detection
         al = dt / (coef[_REST_TAU] + dt) if coef[_REST_TAU] > 0 else 1.0
         als = dt / (coef[_REST_SHORT] + dt) if coef[_REST_SHORT] > 0 else 1.0
+        ald = dt / (coef[_DIST_TAU] + dt) if coef[_DIST_TAU] > 0 else 1.0
         dg = 0.0
         da = 0.0
         for i in range(3):
+            rd[i] += ald * (acc[k, i] - rd[i])
             rg[i] += al * (gyr[k, i] - rg[i])
             rs[i] += als * (gyr[k, i] - rs[i])
             ra[i] += al * (acc[k, i] - ra[i])
@@ -258,6 +302,11 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
             dg += (rs[i] - rg[i]) ** 2
             da += (rsa[i] - ra[i]) ** 2
         steady = dg < coef[_REST_GYR] ** 2 and da < coef[_REST_ACC] ** 2
+        steady_time = steady_time + dt if steady else 0.0
+        turn2 = (rg[0] - b[0]) ** 2 + (rg[1] - b[1]) ** 2 + (rg[2] - b[2]) ** 2
+        if steady_time >= coef[_REST_MIN] and turn2 < coef[_TURN] ** 2:
+            # still, not turning (whatever the rest gate says): gravity's norm
+            g_ref = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         if steady and estimate:  # χ² gate: the rest rate must be the bias, not a slow turn
             S = P.copy()
             for i in range(3):
@@ -271,6 +320,25 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
         rest_time = rest_time + dt if steady else 0.0
         at_rest = rest_time >= coef[_REST_MIN]
         out_rest[k] = at_rest
+        # --- a turn: the averaged norm above gravity seen when still, and turning about the
+        # vertical (the rate in the world frame by the current attitude)
+        nrd = math.sqrt(rd[0] * rd[0] + rd[1] * rd[1] + rd[2] * rd[2])
+        ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
+        _, _, vz = _rot(ow, ox, oy, oz, gyr[k, 0] - b[0], gyr[k, 1] - b[1], gyr[k, 2] - b[2])
+        wz += ald * (vz - wz)
+        off_g = dist > 0 and nrd - g_ref > dist and abs(wz) > coef[_TURN]
+        out_turn[k] = off_g
+        if off_g and dist_time == 0.0:  # the low-pass as it was when the norm left g
+            snap1[:] = s1
+            snap2[:] = s2
+            snapy[:] = y
+        was = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
+        dist_time = dist_time + dt if off_g else 0.0
+        disturbed = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
+        if disturbed and not was:  # confirmed: take back what the low-pass took in since
+            s1[:] = snap1
+            s2[:] = snap2
+            y[:] = snapy
         # --- strapdown step: the sample's rate over the interval that ends at it
         dw, dx, dy, dz = _exp((gyr[k, 0] - b[0]) * dt, (gyr[k, 1] - b[1]) * dt,
                               (gyr[k, 2] - b[2]) * dt)
@@ -282,30 +350,30 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
         c1 = 0.0
         corrected = False
         sx, sy, sz = acc[k, 0], acc[k, 1], acc[k, 2]
-        na = math.sqrt(sx * sx + sy * sy + sz * sz)
-        if abs(na - g) <= rej * g and tau > 0:
-            xin[0], xin[1], xin[2] = _rot(gw, gx, gy, gz, sx, sy, sz)
-            ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
-            for j in range(3):
-                e[:] = 0.0
-                e[j] = 1.0
-                r0[0], r0[1], r0[2] = _rot(ow, ox, oy, oz, e[0], e[1], e[2])
-                for i in range(3):
-                    xin[3 + 3 * i + j] = r0[i]
-            for i in range(2):
-                xin[12 + i] = xin[3 + 3 * i] * b[0] + xin[4 + 3 * i] * b[1] \
-                    + xin[5 + 3 * i] * b[2]
-            if bq0 > 0.0:  # second-order Butterworth, direct form II transposed
-                for i in range(m):
-                    y[i] = bq0 * xin[i] + s1[i]
-                    s1[i] = bq1 * xin[i] - bqa1 * y[i] + s2[i]
-                    s2[i] = bq2 * xin[i] - bqa2 * y[i]
-            else:  # two first-order stages (critically damped), for irregular sampling
-                a1 = dt / (0.5 * tau + dt)
-                for i in range(m):
-                    s1[i] += a1 * (xin[i] - s1[i])
-                    s2[i] += a1 * (s1[i] - s2[i])
-                    y[i] = s2[i]
+        if tau > 0:
+            if not disturbed:  # the low-pass takes in the sample
+                xin[0], xin[1], xin[2] = _rot(gw, gx, gy, gz, sx, sy, sz)
+                ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
+                for j in range(3):
+                    e[:] = 0.0
+                    e[j] = 1.0
+                    r0[0], r0[1], r0[2] = _rot(ow, ox, oy, oz, e[0], e[1], e[2])
+                    for i in range(3):
+                        xin[3 + 3 * i + j] = r0[i]
+                for i in range(2):
+                    xin[12 + i] = xin[3 + 3 * i] * b[0] + xin[4 + 3 * i] * b[1] \
+                        + xin[5 + 3 * i] * b[2]
+                if bq0 > 0.0:  # second-order Butterworth, direct form II transposed
+                    for i in range(m):
+                        y[i] = bq0 * xin[i] + s1[i]
+                        s1[i] = bq1 * xin[i] - bqa1 * y[i] + s2[i]
+                        s2[i] = bq2 * xin[i] - bqa2 * y[i]
+                else:  # two first-order stages (critically damped), for irregular sampling
+                    a1 = dt / (0.5 * tau + dt)
+                    for i in range(m):
+                        s1[i] += a1 * (xin[i] - s1[i])
+                        s2[i] += a1 * (s1[i] - s2[i])
+                        y[i] = s2[i]
             # --- inclination correction: turn q_c·lp to vertical
             ex, ey, ez = _rot(cw, cx, cy, cz, y[0], y[1], y[2])
             ne = math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -315,7 +383,7 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
                 if qw_ > 1e-6:
                     hx, hy = 0.5 * ey / qw_, -0.5 * ex / qw_  # rotation taking e to z
                     c0, c1 = 2.0 * hx, 2.0 * hy
-                    corrected = True
+                    corrected = not disturbed  # a held low-pass says nothing of the bias
                     cw, cx, cy, cz = _mul(qw_, hx, hy, 0.0, cw, cx, cy, cz)
                     nrm = math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
                     cw, cx, cy, cz = cw / nrm, cx / nrm, cy / nrm, cz / nrm
@@ -383,41 +451,65 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     x0 = lp_input(acc[0], q_c, b)
     s1, s2 = ((1 - bq[0]) * x0, (bq[2] - bq[4]) * x0) if bq[0] > 0 else (x0.copy(), x0.copy())
     rg, rs, ra, rsa = gyr[0].copy(), gyr[0].copy(), acc[0].copy(), acc[0].copy()
+    rd = acc[0].copy()
     rest_time = 0.0
+    steady_time = 0.0
+    dist_time = 0.0
+    wz = 0.0
+    g_ref = c.gravity_mps2
+    y = x0.copy()
+    snap = (s1.copy(), s2.copy(), y.copy())
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
-                                 np.zeros(n, bool))
+                                 np.zeros(n, bool), np.zeros(n, bool))
     for k in range(n):
         dt = t[k] - t[k - 1] if k > 0 else (t[1] - t[0] if n > 1 else 0.0)
         if fixed_bias is not None:
             b = fixed_bias[k].copy()
         al = dt / (c.rest_tau_s + dt) if c.rest_tau_s > 0 else 1.0
         als = dt / (c.rest_short_tau_s + dt) if c.rest_short_tau_s > 0 else 1.0
+        ald = dt / (c.disturbance_tau_s + dt) if c.disturbance_tau_s > 0 else 1.0
+        rd = rd + ald * (acc[k] - rd)
         rg = rg + al * (gyr[k] - rg)
         rs = rs + als * (gyr[k] - rs)
         ra = ra + al * (acc[k] - ra)
         rsa = rsa + als * (acc[k] - rsa)
         steady = (np.sum((rs - rg) ** 2) < c.rest_gyro_rad_s ** 2
                   and np.sum((rsa - ra) ** 2) < c.rest_acc_mps2 ** 2)
+        steady_time = steady_time + dt if steady else 0.0
+        if steady_time >= c.rest_min_s and np.linalg.norm(rg - b) < c.turn_rate_rad_s:
+            g_ref = np.linalg.norm(ra)
         if steady and estimate:
             d = rg - b
             steady = d @ np.linalg.solve(P + c.rest_gate_var * np.eye(3), d) < c.rest_gate2
         rest_time = rest_time + dt if steady else 0.0
         at_rest = rest_time >= c.rest_min_s
         out.rest[k] = at_rest
+        wz += ald * (quat.rotate(quat.multiply(q_c, q_g), gyr[k] - b)[2] - wz)
+        off_g = (c.disturbance_mps2 > 0 and np.linalg.norm(rd) - g_ref > c.disturbance_mps2
+                 and abs(wz) > c.turn_rate_rad_s)
+        out.turning[k] = off_g
+        if off_g and dist_time == 0.0:
+            snap = (s1.copy(), s2.copy(), y.copy())
+        window = (c.disturbance_min_s, c.disturbance_min_s + c.disturbance_max_s)
+        was = window[0] <= dist_time <= window[1]
+        dist_time = dist_time + dt if off_g else 0.0
+        disturbed = window[0] <= dist_time <= window[1]
+        if disturbed and not was:
+            s1, s2, y = snap[0].copy(), snap[1].copy(), snap[2].copy()
         q_g = quat.normalize(quat.multiply(q_g, quat.from_rotvec((gyr[k] - b) * dt)))
         corr = None
-        if abs(np.linalg.norm(acc[k]) - c.gravity_mps2) <= c.reject_g * c.gravity_mps2 \
-                and c.tau_s > 0:
-            xin = lp_input(quat.rotate(q_g, acc[k]), quat.multiply(q_c, q_g), b)
-            if bq[0] > 0:
-                y = bq[0] * xin + s1
-                s1 = bq[1] * xin - bq[3] * y + s2
-                s2 = bq[2] * xin - bq[4] * y
-            else:
-                a1 = dt / (0.5 * c.tau_s + dt)
-                s1 = s1 + a1 * (xin - s1)
-                s2 = s2 + a1 * (s1 - s2)
-                y = s2.copy()
+        if c.tau_s > 0:
+            if not disturbed:
+                xin = lp_input(quat.rotate(q_g, acc[k]), quat.multiply(q_c, q_g), b)
+                if bq[0] > 0:
+                    y = bq[0] * xin + s1
+                    s1 = bq[1] * xin - bq[3] * y + s2
+                    s2 = bq[2] * xin - bq[4] * y
+                else:
+                    a1 = dt / (0.5 * c.tau_s + dt)
+                    s1 = s1 + a1 * (xin - s1)
+                    s2 = s2 + a1 * (s1 - s2)
+                    y = s2.copy()
             v = quat.rotate(q_c, y[:3])
             if np.linalg.norm(v) > 0:
                 v = v / np.linalg.norm(v)
@@ -432,7 +524,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             H = W = e = None
             if at_rest:
                 H, W, e = np.eye(3), np.full(3, c.w_rest), rg - b
-            elif corr is not None:
+            elif corr is not None and not disturbed:
                 H = y[3:12].reshape(3, 3)
                 e = np.concatenate([-corr / dt + y[12:14], [0.0]]) - H @ b
                 e = np.clip(e, -c.bias_clip_rad_s, c.bias_clip_rad_s)
@@ -479,7 +571,7 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     (N×3): a known bias trajectory to use instead of estimating it."""
     n = len(t)
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
-                                 np.zeros(n, np.bool_))
+                                 np.zeros(n, np.bool_), np.zeros(n, np.bool_))
     if n == 0:
         return out
     t = np.ascontiguousarray(t, float)
@@ -489,7 +581,7 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
             np.zeros(3) if b0 is None else np.asarray(b0, float),
             initial_variance(settings, b0_sigma),
             np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
-            bias is not None, out.q, out.bias, out.bias_sigma, out.rest)
+            bias is not None, out.q, out.bias, out.bias_sigma, out.rest, out.turning)
     np.sqrt(np.maximum(out.bias_sigma, 0.0), out=out.bias_sigma)
     return out
 
@@ -502,3 +594,15 @@ def quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0: np
     without the σ."""
     r = run_quaternion_filter(gyro, accel, t, q0, settings, b0, b0_sigma, bias)
     return r.q, r.bias, r.rest
+
+
+def turn_mask(turning: np.ndarray, t: np.ndarray,
+              settings: QuaternionFilterSettings = DEFAULT_QUATERNION) -> np.ndarray:
+    """The samples an offline method should leave out: each stretch where the turn condition
+    held for at least disturbance_min_s, whole (from where it began)."""
+    d = np.diff(np.concatenate([[0], np.asarray(turning, int), [0]]))
+    out = np.zeros(len(t), bool)
+    for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+        if t[b - 1] - t[a] >= settings.disturbance_min_s:
+            out[a:b] = True
+    return out

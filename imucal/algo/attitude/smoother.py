@@ -16,6 +16,9 @@ estimate: the filter run forward, and backward in time (each starting from an al
 its end of the recording is still), their estimates combined with inverse-variance weights, so
 the bias at every sample uses the whole recording and has a σ.
 
+Coordinated turns (as the quaternion filter detects them, forward or backward) are left out of
+both estimates' accelerometer.
+
 The output keeps the heading of the zero-phase estimate (yaw from 6 axes drifts) and turns its
 vertical onto the average by the smallest rotation.
 """
@@ -35,6 +38,7 @@ from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
     quaternion_filter,
     run_quaternion_filter,
+    turn_mask,
 )
 from imucal.algo.attitude.tilt import initial_attitude
 
@@ -65,11 +69,12 @@ def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
-                 s: SmootherSettings = DEFAULT_SMOOTHER) -> tuple[np.ndarray, np.ndarray]:
+                 s: SmootherSettings = DEFAULT_SMOOTHER
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bias trajectory (N×3) and its 1σ (N×3), rad/s: the forward and backward Kalman bias
-    estimates combined by inverse variance."""
+    estimates combined by inverse variance; and the turns to leave out (N, either pass)."""
     if len(t) < 3:
-        return np.zeros((len(t), 3)), np.full((len(t), 3), np.inf)
+        return np.zeros((len(t), 3)), np.full((len(t), 3), np.inf), np.zeros(len(t), bool)
     b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
     fwd = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
                                 s0)
@@ -83,13 +88,20 @@ def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     sb = np.vstack([bwd.bias_sigma[::-1][1:], bwd.bias_sigma[:1]])
     wf, wb = 1.0 / fwd.bias_sigma ** 2, 1.0 / sb ** 2
     bias = (wf * fwd.bias + wb * bb) / (wf + wb)
-    return bias, 1.0 / np.sqrt(wf + wb)
+    turns = turn_mask(fwd.turning, t, s.bias) | turn_mask(bwd.turning, tr, s.bias)[::-1]
+    return bias, 1.0 / np.sqrt(wf + wb), turns
 
 
-def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
-    """The zero-phase estimate (module docstring); needs regular sampling for the filter."""
+def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
+               leave_out: np.ndarray | None = None) -> np.ndarray:
+    """The zero-phase estimate (module docstring); needs regular sampling for the filter.
+    ``leave_out`` (N): samples whose accelerometer is replaced, in frame I, by the
+    interpolation between its neighbours (coordinated turns)."""
     q_i = strapdown(gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
     a_i = kernels.rotate(q_i, accel)
+    if leave_out is not None and leave_out.any() and not leave_out.all():
+        keep = ~leave_out
+        a_i = np.stack([np.interp(t, t[keep], a_i[keep, c]) for c in range(3)], axis=1)
     fc = math.sqrt(2.0) / (2.0 * math.pi * tau_s)
     sos = signal.butter(2, min(fc, 0.45 * rate_hz), fs=rate_hz, output="sos")
     lp = signal.sosfiltfilt(sos, a_i, axis=0) if len(t) > 12 else a_i
@@ -117,8 +129,8 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     gyro = np.asarray(gyro, float)
     accel = np.asarray(accel, float)
     t = np.asarray(t, float)
-    bias, sigma = offline_bias(gyro, accel, t, rate_hz, settings)
-    q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s)
+    bias, sigma, turns = offline_bias(gyro, accel, t, rate_hz, settings)
+    q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s, turns)
     if settings.weight_fb > 0:
         q_fb = forward_backward(gyro, accel, t, rate_hz, bias, settings.tau_s)
         u = _unit_mean(kernels.up_in_sensor(q), kernels.up_in_sensor(q_fb), settings.weight_fb)
