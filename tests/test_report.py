@@ -137,3 +137,25 @@ def test_report_shows_an_attitude_csv_from_fuse(tmp_path, flight_session):
     short.write_text("\n".join(att.read_text().splitlines()[:50]) + "\n")
     proc = run_cli("report", flight_session, "--attitude", short, "-o", out, check=False)
     assert proc.returncode == 2 and "do not cover" in proc.stderr
+
+
+def test_report_decodes_the_session_once(tmp_path, monkeypatch, multi_session):
+    from typer.testing import CliRunner
+
+    import imucal.analysis.info
+    import imucal.io.load
+    from imucal.cli import app
+    from imucal.session import reader
+
+    calls = []
+
+    def counting(*args, **kw):
+        calls.append(args[0])
+        return reader.read_session(*args, **kw)
+
+    monkeypatch.setattr(imucal.io.load, "read_session", counting)
+    monkeypatch.setattr(imucal.analysis.info, "read_session", counting)
+    out = tmp_path / "r.csv"
+    result = CliRunner().invoke(app, ["report", str(multi_session), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert len(calls) == 1 and out.exists()

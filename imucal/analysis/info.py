@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from imucal.io.imu_csv import CsvUnits
-from imucal.io.imu_data import from_session
+from imucal.io.imu_data import ImuData, from_session
 from imucal.io.load import is_session_file, load_imu
 from imucal.logs import log_kind
 from imucal.logs.common import SourceSelection
+from imucal.session.model import Session
 from imucal.session.reader import read_session, truncation_reason
 
 
@@ -37,33 +38,50 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             session = read_session(path)
-        data = from_session(session)
-        info = {
-            "file": str(path),
-            "format": "imucal session (MCAP)",
-            "file_bytes": session.file_bytes,
-            "compression": session.compression,
-            "truncated": session.truncated,
-            "recovered_bytes": session.recovered_bytes,
-            "truncation": truncation_reason(session),
-            "config": asdict(session.config),
-            "channels": session.channels,
-            "has_truth": session.truth is not None,
-            "truth_params": bool(session.truth_params),
-            "poses": len(session.poses),
-            "verified": session.config.source != "serial-text",
-            # text lines carry no CRC: only their form and range were checked at capture
-            "imported": session.metadata.get("imucal.import"),
-        }
         if session.samples == 0:
+            info = _session_info(path, session)
             info.update(samples=0, duration_s=0.0, rate_hz=None, dropped=0,
                         source=session.config.source, gaps=[])
             return info
+        return describe_session(path, from_session(session), session)
     else:
         data = load_imu(path, units)
         info = {"file": str(path), "format": "contract CSV", "file_bytes": path.stat().st_size,
                 "truncated": False, "config": None, "channels": [], "has_truth": False,
                 "poses": 0}
+    _add_data(info, data)
+    return info
+
+
+def describe_session(path: str | Path, data: ImuData, session: Session) -> dict:
+    """:func:`describe` of a session already read (``data``: its samples), without reading the
+    file again."""
+    info = _session_info(Path(path), session)
+    _add_data(info, data)
+    return info
+
+
+def _session_info(path: Path, session: Session) -> dict:
+    return {
+        "file": str(path),
+        "format": "imucal session (MCAP)",
+        "file_bytes": session.file_bytes,
+        "compression": session.compression,
+        "truncated": session.truncated,
+        "recovered_bytes": session.recovered_bytes,
+        "truncation": truncation_reason(session),
+        "config": asdict(session.config),
+        "channels": session.channels,
+        "has_truth": session.truth is not None,
+        "truth_params": bool(session.truth_params),
+        "poses": len(session.poses),
+        "verified": session.config.source != "serial-text",
+        # text lines carry no CRC: only their form and range were checked at capture
+        "imported": session.metadata.get("imucal.import"),
+    }
+
+
+def _add_data(info: dict, data: ImuData) -> None:
     info.update(
         samples=data.n,
         duration_s=data.duration_s,
@@ -80,4 +98,3 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         saturated_samples=int(data.saturated.any(axis=1).sum()) if data.saturated is not None
         else 0,
     )
-    return info

@@ -18,6 +18,7 @@ from imucal.io.imu_csv import GyroUnit as GyroUnitName
 
 if TYPE_CHECKING:
     from imucal.io.imu_data import ImuData
+    from imucal.session.model import Session
 
 console = Console(highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, highlight=False)
@@ -88,20 +89,30 @@ def load_input(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_U
                topic: str | None = None) -> ImuData:
     """Load a session, flight log or contract CSV with the shared unit and source options (and
     calibration); a flight log's damage (truncation, corrupt parts) is printed as warnings."""
+    return load_input_and_session(path, accel_unit, gyro_unit, accel_range, gyro_range,
+                                  calibration, imu, topic)[0]
+
+
+def load_input_and_session(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_UNIT,
+                           accel_range: int = ACCEL_RANGE, gyro_range: int = GYRO_RANGE,
+                           calibration: Path | None = None, imu: int | None = None,
+                           topic: str | None = None) -> tuple[ImuData, Session | None]:
+    """:func:`load_input`, and the session the data came from (None unless a session file)."""
     from imucal.io.imu_csv import CsvUnits
-    from imucal.io.load import load_imu
+    from imucal.io.load import load_imu_and_session
     from imucal.logs.common import SourceSelection
 
-    data = load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range),
-                    SourceSelection(imu=imu, topic=topic))
+    data, session = load_imu_and_session(
+        path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range),
+        SourceSelection(imu=imu, topic=topic))
     if data.log_info is not None:
         for note in data.log_info["warnings"]:
             warn(f"{path.name}: {note}")
     if calibration is not None:
         from imucal.io.calibration_file import apply_calibration, read_calibration
 
-        return apply_calibration(data, read_calibration(calibration))
-    return data
+        return apply_calibration(data, read_calibration(calibration)), session
+    return data, session
 
 
 def print_json(obj) -> None:

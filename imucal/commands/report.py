@@ -58,15 +58,15 @@ def report_cmd(
     intervals and pose norms, calibration with 1σ, Allan deviation and noise, drift over time
     and temperature, attitude against the reference, and the gain sweep."""
     from imucal.analysis.fuse import attitude_on
-    from imucal.analysis.info import describe
-    from imucal.commands.common import load_input, load_reference
+    from imucal.analysis.info import describe_session
+    from imucal.analysis.report_plan import analyse
+    from imucal.commands.common import load_input_and_session, load_reference
     from imucal.io.attitude_csv import read_attitude_csv
     from imucal.io.calibration_file import read_calibration
     from imucal.io.output import atomic_output, check_outputs
     from imucal.report.html_report import Report
     from imucal.report.session_report import (
         add_sections,
-        analyse,
         summary_rows,
         write_csv,
         write_html,
@@ -80,14 +80,14 @@ def report_cmd(
         raise ImucalError("give --attitude or --method, not both")
     check_outputs({"-o": output, "--summary": summary},
                   [session, calibration, attitude, reference])
-    raw = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range,
-                      imu=imu, topic=topic)
+    raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
+                                          gyro_range, imu=imu, topic=topic)  # decoded once
     cal = read_calibration(calibration) if calibration is not None else None
     q_true = load_reference(raw, reference)
     att = None
     if attitude is not None:
         att = attitude_on(raw, *read_attitude_csv(attitude), attitude.name)
-    info = describe(session) if session.suffix.lower() == ".mcap" else None
+    info = describe_session(session, raw, decoded) if decoded is not None else None
     content = analyse(raw, info=info, calibration=cal, attitude=att, method=method,
                       q_true=q_true)
     if suffix == ".csv":
@@ -121,12 +121,12 @@ def demo_cmd(
     from imucal.analysis.drift import drift
     from imucal.analysis.fuse import fuse, inclination_rmse_deg, sweep
     from imucal.analysis.fuse_settings import ComplementaryFuse, SmootherFuse
+    from imucal.analysis.report_plan import ReportContent
     from imucal.io.calibration_file import apply_calibration, write_calibration
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.load import load_imu
     from imucal.report.html_report import Report
     from imucal.report.session_report import (
-        ReportContent,
         add_sections,
         summary_rows,
         write_csv,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 
@@ -189,16 +188,3 @@ def sweep_section(report: Report, res, prefix: str = "") -> None:
                f"({res.best_score:.3f}°).")
     else:
         s.text(f"Best {res.parameter}: {res.best:.4g}.")
-
-
-def try_calibrate(data, settings=None):
-    """The calibration result, or (None, reason) when the session has no usable poses."""
-    from imucal.analysis.calibrate import CalibrationSettings, calibrate
-    from imucal.errors import ImucalError
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return calibrate(data, settings or CalibrationSettings()), None
-    except ImucalError as exc:
-        return None, str(exc)

@@ -1,78 +1,17 @@
-"""One session → the results a report shows, and the report itself (HTML or CSV)."""
+"""The report of a session (HTML or CSV) from the results :mod:`imucal.analysis.report_plan`
+decided on and computed; this module only renders them."""
 
 from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from imucal.analysis.report_plan import ReportContent
 from imucal.report import builder
 from imucal.report.html_report import Report
-
-
-@dataclass
-class ReportContent:
-    data: object
-    raw: object
-    info: dict | None = None
-    calibration: object | None = None
-    calibration_note: str | None = None
-    drift: object | None = None
-    fused: list = field(default_factory=list)
-    """[(FuseResult, rmse or None)]"""
-    q_true: np.ndarray | None = None
-    sweep: object | None = None
-
-
-def analyse(raw, *, info=None, calibration=None, attitude=None, method: str | None = None,
-            q_true=None, progress=None) -> ReportContent:
-    """Run what the session supports: calibration when it holds still poses, drift and noise
-    when it is still, attitude (and a gain sweep against truth) when it moves."""
-    from imucal.analysis.drift import drift
-    from imucal.analysis.fuse import (
-        fuse,
-        inclination_rmse_deg,
-        quasi_static,
-        sweep,
-    )
-    from imucal.analysis.fuse_settings import DEFAULT_FUSE, fuse_settings
-    from imucal.errors import ImucalError
-    from imucal.io.calibration_file import apply_calibration
-
-    def step(msg):
-        if progress is not None:
-            progress(msg)
-
-    data = apply_calibration(raw, calibration) if calibration is not None else raw
-    content = ReportContent(data=data, raw=raw, info=info, q_true=q_true)
-    still = float(quasi_static(raw, min_s=1.0).mean()) if raw.n > 10 else 0.0
-    if raw.poses or 0.2 < still < 0.97:
-        step("calibrating")
-        content.calibration, content.calibration_note = builder.try_calibrate(raw)
-    if still >= 0.97 and raw.n >= 1000:
-        step("drift and Allan deviation")
-        try:
-            content.drift = drift(data)
-        except ImucalError:
-            content.drift = None  # e.g. a flight log whose gaps leave no whole window
-
-    moving = still < 0.97 and content.calibration is None
-    if attitude is not None:
-        content.fused.append((attitude, inclination_rmse_deg(attitude.q, q_true)
-                              if q_true is not None else None))
-    elif method is not None or moving or (q_true is not None and raw.log_info is not None):
-        step("attitude")
-        r = fuse(data, fuse_settings(method) if method is not None else DEFAULT_FUSE)
-        content.fused.append((r, inclination_rmse_deg(r.q, q_true) if q_true is not None
-                              else None))
-    if content.fused and q_true is not None and content.fused[0][0].method in (
-            "complementary", "compensation", "quaternion"):
-        step("gain sweep")
-        content.sweep = sweep(data, content.fused[0][0].method, None, q_true)
-    return content
 
 
 def add_sections(report: Report, c: ReportContent, prefix: str = "") -> None:

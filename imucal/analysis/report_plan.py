@@ -1,0 +1,102 @@
+"""What a report of one session shows, decided and computed: calibration when the session holds
+still poses, drift and noise when it is still, attitude (and a gain sweep against the truth) when
+it moves. :mod:`imucal.report` renders the :class:`ReportContent` this returns."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from imucal.errors import ImucalError
+
+if TYPE_CHECKING:
+    from imucal.analysis.calibrate import CalibrationResult, CalibrationSettings
+    from imucal.analysis.drift import DriftResult
+    from imucal.analysis.fuse import FuseResult, SweepResult
+    from imucal.io.calibration_file import Calibration
+    from imucal.io.imu_data import ImuData
+
+
+@dataclass
+class ReportContent:
+    """Everything a report shows of one session; a section is drawn for each result present."""
+
+    data: ImuData
+    """The samples analysed (calibrated when a calibration was applied)."""
+    raw: ImuData
+    """The samples as recorded."""
+    info: dict | None = None
+    calibration: CalibrationResult | None = None
+    calibration_note: str | None = None
+    """Why there is no calibration, when one was tried."""
+    drift: DriftResult | None = None
+    fused: list[tuple[FuseResult, float | None]] = field(default_factory=list)
+    """Attitude results and their inclination RMSE against the truth (deg), when known."""
+    q_true: np.ndarray | None = None
+    sweep: SweepResult | None = None
+
+
+def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration | None = None,
+            attitude: FuseResult | None = None, method: str | None = None,
+            q_true: np.ndarray | None = None,
+            progress: Callable[[str], None] | None = None) -> ReportContent:
+    """Run what the session supports: calibration when it holds still poses, drift and noise
+    when it is still, attitude (and a gain sweep against truth) when it moves."""
+    from imucal.analysis.drift import drift
+    from imucal.analysis.fuse import (
+        fuse,
+        inclination_rmse_deg,
+        quasi_static,
+        sweep,
+    )
+    from imucal.analysis.fuse_settings import DEFAULT_FUSE, fuse_settings
+    from imucal.io.calibration_file import apply_calibration
+
+    def step(msg: str) -> None:
+        if progress is not None:
+            progress(msg)
+
+    data = apply_calibration(raw, calibration) if calibration is not None else raw
+    content = ReportContent(data=data, raw=raw, info=info, q_true=q_true)
+    still = float(quasi_static(raw, min_s=1.0).mean()) if raw.n > 10 else 0.0
+    if raw.poses or 0.2 < still < 0.97:
+        step("calibrating")
+        content.calibration, content.calibration_note = try_calibrate(raw)
+    if still >= 0.97 and raw.n >= 1000:
+        step("drift and Allan deviation")
+        try:
+            content.drift = drift(data)
+        except ImucalError:
+            content.drift = None  # e.g. a flight log whose gaps leave no whole window
+    moving = still < 0.97 and content.calibration is None
+    if attitude is not None:
+        content.fused.append((attitude, inclination_rmse_deg(attitude.q, q_true)
+                              if q_true is not None else None))
+    elif method is not None or moving or (q_true is not None and raw.log_info is not None):
+        step("attitude")
+        r = fuse(data, fuse_settings(method) if method is not None else DEFAULT_FUSE)
+        content.fused.append((r, inclination_rmse_deg(r.q, q_true) if q_true is not None
+                              else None))
+    if content.fused and q_true is not None and content.fused[0][0].method in (
+            "complementary", "compensation", "quaternion"):
+        step("gain sweep")
+        content.sweep = sweep(data, content.fused[0][0].method, None, q_true)
+    return content
+
+
+def try_calibrate(data: ImuData, settings: CalibrationSettings | None = None,
+                  ) -> tuple[CalibrationResult | None, str | None]:
+    """(the calibration result, None), or (None, the reason) when the session has no usable
+    poses."""
+    from imucal.analysis.calibrate import DEFAULT_CALIBRATION, calibrate
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return calibrate(data, settings or DEFAULT_CALIBRATION), None
+    except ImucalError as exc:
+        return None, str(exc)
