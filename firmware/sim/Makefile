@@ -2,6 +2,6 @@
 CFLAGS ?= -O2 -Wall -Wextra -Wno-unused-parameter
 mpu6050_harness: mpu6050_harness.c
 	$(CC) $(CFLAGS) -I/usr/include/simavr -I/usr/include/simavr/parts -o $@ $< \
-		-lsimavr -lelf -lpthread -lutil
+		-lsimavr -lelf -lpthread -lutil -lm
 clean:
 	rm -f mpu6050_harness

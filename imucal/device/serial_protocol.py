@@ -107,17 +107,21 @@ class ConfigReply:
     address: int
     who_am_i: int
     baud: int
+    i2c_10khz: int = 0
+    """The sensor's I2C clock in units of 10 kHz (0 from firmware before imucal02: 400 kHz)."""
 
     def encode(self) -> bytes:
-        return encode(T_CONFIG, struct.pack("<8sBHBBBBI", self.version.encode()[:8].ljust(8),
+        return encode(T_CONFIG, struct.pack("<8sBHBBBBIB", self.version.encode()[:8].ljust(8),
                                             self.accel_range_g, self.gyro_range_dps, self.dlpf,
                                             self.smplrt_div, self.address, self.who_am_i,
-                                            self.baud) + b"\x00")
+                                            self.baud, self.i2c_10khz))
 
     @classmethod
     def decode(cls, payload: bytes) -> ConfigReply:
         v, a, g, d, s, addr, who, baud = struct.unpack("<8sBHBBBBI", payload[:19])
-        return cls(v.rstrip(b"\x00 ").decode("ascii", "replace"), a, g, d, s, addr, who, baud)
+        i2c = payload[19] if len(payload) > 19 else 0
+        return cls(v.rstrip(b"\x00 ").decode("ascii", "replace"), a, g, d, s, addr, who, baud,
+                   i2c)
 
 
 @dataclass

@@ -57,7 +57,9 @@ class SerialBinarySource:
 
     def __init__(self, port, baud: int, accel_range_g: int, gyro_range_dps: int, dlpf: int,
                  rate_hz: float, address: int = mpu6050.DEFAULT_ADDRESS,
-                 handshake_timeout: float = 3.0) -> None:
+                 handshake_timeout: float = 3.0, allow_overload: bool = False) -> None:
+        """``allow_overload``: record a rate above the link's ceiling (the FIFO then overflows
+        over and over; the losses are counted) instead of refusing it."""
         import serial
 
         self.ser = port if not isinstance(port, str) else _open(port, baud)
@@ -95,6 +97,8 @@ class SerialBinarySource:
                               "baud rate right? For another sketch's text output use "
                               "--format text")
         chip = mpu6050.identify_chip(reply.who_am_i, "the sensor behind the firmware")
+        if not allow_overload:
+            _check_link(reply, self)
         self.config = SensorConfig(
             accel_range_g=reply.accel_range_g, gyro_range_dps=reply.gyro_range_dps,
             dlpf_cfg=reply.dlpf, smplrt_div=reply.smplrt_div,
@@ -263,6 +267,23 @@ class I2CSource:
             self.dev.bus.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+def _check_link(reply: sp.ConfigReply, src: SerialBinarySource) -> None:
+    """Refuses a rate the firmware's link cannot carry (docs/serial-protocol.md, rate ceilings)."""
+    from imucal.device import link
+
+    i2c_hz = reply.i2c_10khz * 10_000 or link.DEFAULT_I2C_HZ
+    rate = mpu6050.sample_rate_hz(reply.dlpf, reply.smplrt_div)
+    cap = link.capacity_hz(reply.baud, i2c_hz)
+    if rate <= cap:
+        return
+    src.close()
+    fits = link.highest_rate_hz(reply.baud, i2c_hz, reply.dlpf)
+    raise ImucalError(f"at {reply.baud} baud with the sensor's I2C at {i2c_hz / 1000:g} kHz the "
+                      f"firmware carries about {cap:.0f} samples/s: {rate:g} Hz would overflow the "
+                      f"FIFO over and over; use --rate {fits:g} or lower (docs/serial-protocol.md, "
+                      "rate ceilings)")
 
 
 def _bus_too_slow(rate_hz: float, capacity_hz: float, dlpf: int) -> str:
