@@ -73,6 +73,94 @@ def run_emulated(built, raw: np.ndarray, capture_args: list[str], emu_s: float =
     return s, cap, regs, log
 
 
+def record_overloaded(built, raw: np.ndarray, rate: float, dlpf: int, seconds: float,
+                      elf: Path | None = None):
+    """Records a rate above the link's ceiling through the library (the CLI refuses it)."""
+    from imucal.device import capture as cap
+    from imucal.device.sources import SerialBinarySource
+
+    elf_default, harness, work = built
+    samples = work / "samples.bin"
+    raw.astype(">i2").tofile(samples)
+    status = work / "status.txt"
+    if PTY.is_symlink() or PTY.exists():
+        PTY.unlink()
+    proc = subprocess.Popen([str(harness), str(elf or elf_default), str(samples), "-t", "30",
+                             "-w", "90", "-s", str(status)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        for _ in range(100):
+            if PTY.exists():
+                break
+            time.sleep(0.05)
+        src = SerialBinarySource(str(PTY), 1_000_000, 2, 250, dlpf, rate, allow_overload=True)
+        stats = cap.record(src, work / "over.mcap", duration=seconds)
+        proc.terminate()
+        log, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    regs = dict(line.split() for line in status.read_text().splitlines())
+    return read_session(work / "over.mcap", warn=False), stats, regs, log
+
+
+def documented_ceilings() -> dict[tuple[int, int], float]:
+    """The table in docs/serial-protocol.md: (baud, I2C kHz) → highest rate that fits."""
+    text = (ROOT / "docs" / "serial-protocol.md").read_text()
+    section = text.split("## Rate ceilings")[1].split("\n## ")[0]
+    out = {}
+    for row in (ln for ln in section.splitlines() if ln.startswith("| ") and ln[2].isdigit()):
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        out[(int(cells[0].replace(" ", "")), int(cells[1].split()[0]))] = float(
+            cells[3].split()[0])
+    return out
+
+
+def test_documented_ceilings_are_the_model():
+    from imucal.device import link
+
+    table = documented_ceilings()
+    assert (1_000_000, 400) in table and (1_000_000, 100) in table and len(table) >= 5
+    for (baud, khz), rate in table.items():
+        dlpf = 1 if rate in (1000, 500) else 0
+        assert abs(link.highest_rate_hz(baud, khz * 1000, dlpf) - rate) < 1  # the table's row
+        base = 8000.0 if dlpf == 0 else 1000.0
+        div = round(base / rate) - 1
+        assert link.capacity_hz(baud, khz * 1000) < base / div  # the next rate up does not fit
+
+
+def test_ceiling_at_1mbaud_400khz_keeps_up_and_above_it_is_refused(built):
+    """The documented ceiling (1143 Hz: 8 kHz / 7) streams without a loss; the next rate
+    (1333 Hz) overflows when forced, and the CLI refuses it naming the ceiling."""
+    top = documented_ceilings()[(1_000_000, 400)]
+    raw = np.random.default_rng(3).integers(-3000, 3000, (12000, 7)).astype(np.int16)
+    s, cap, regs, log = run_emulated(built, raw, ["--rate", f"{top:g}", "--dlpf", "0",
+                                                  "--duration", "1.5"])
+    assert s.dropped == 0 and s.samples >= 1.4 * top and regs["streaming_overflows"] == "0"
+    over, stats, regs, log = record_overloaded(built, raw, 1333.3, 0, 1.0)
+    assert over.dropped > 0 and stats.overflows >= 1
+    s, cap, regs, log = run_emulated(built, raw, ["--rate", "1333", "--dlpf", "0",
+                                                  "--duration", "1"], check=False)
+    assert cap.returncode == 2 and f"--rate {top:g} or lower" in cap.stderr and s is None
+
+
+def test_1khz_over_a_100khz_bus_is_refused_and_its_ceiling_keeps_up(built):
+    """Firmware built for a 100 kHz I2C bus: 1 kHz cannot be carried (a capture refuses it,
+    never records shifted or uncounted samples); the documented ceiling streams loss-free."""
+    elf = build_firmware(built[2], "-DIMUCAL_I2C_HZ=100000UL")
+    raw = np.random.default_rng(4).integers(-3000, 3000, (6000, 7)).astype(np.int16)
+    s, cap, regs, log = run_emulated(built, raw, ["--rate", "1000", "--duration", "1"], elf=elf,
+                                     check=False)
+    assert cap.returncode == 2 and "I2C at 100 kHz" in cap.stderr and s is None
+    top = documented_ceilings()[(1_000_000, 100)]
+    s, cap, regs, log = run_emulated(built, raw, ["--rate", f"{top:g}", "--duration", "1.5"],
+                                     elf=elf)
+    assert regs["scl_hz"] == "100000" and s.dropped == 0 and s.samples >= 1.4 * top
+    where = truth_index(raw, s.raw)
+    assert np.array_equal(where, where[0] + np.arange(s.samples))
+
+
 def truth_index(raw: np.ndarray, rec: np.ndarray) -> np.ndarray:
     """The tick each recorded sample was taken at, found by its temperature and gyro (the
     accelerometer repeats above 1 kHz); -1 if the chip never produced it."""
@@ -117,17 +205,15 @@ def test_overload_counts_every_loss_exactly(built):
     chip had (a stale overflow flag would add phantom ones)."""
     rng = np.random.default_rng(1)
     raw = rng.integers(-3000, 3000, (16000, 7)).astype(np.int16)
-    s, cap, regs, log = run_emulated(built, raw, ["--rate", "4000", "--dlpf", "0",
-                                                  "--duration", "1.5"])
+    s, stats, regs, log = record_overloaded(built, raw, 4000.0, 0, 1.5)
     assert regs["SMPLRT_DIV"] == "1" and regs["CONFIG"] == "0"  # 8 kHz / 2 = 4 kHz
-    assert "FIFO overflow" in cap.stderr and s.dropped > 0
+    assert any("FIFO overflow" in e for e in stats.events) and s.dropped > 0
     where = truth_index(raw, s.raw)
     assert (where >= 0).all() and np.all(np.diff(where) > 0)  # never a shifted sample
     c = s.unwrapped_counter()
     assert np.array_equal(where - where[0], c - c[0])  # every loss counted exactly
     assert s.samples + s.dropped == c[-1] - c[0] + 1
-    overflows = int(cap.stdout.split("dropped, ")[1].split(" FIFO")[0])
-    assert overflows >= 3 and abs(overflows - int(regs["streaming_overflows"])) <= 1
+    assert stats.overflows >= 3 and abs(stats.overflows - int(regs["streaming_overflows"])) <= 1
     # above 1 kHz the accelerometer repeats: each value is one of the last four ticks'
     acc = s.raw[:, 0:3]
     assert all((acc[i] == raw[max(0, w - 3):w + 1, 0:3]).all(axis=1).any()

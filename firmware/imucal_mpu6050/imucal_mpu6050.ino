@@ -167,10 +167,13 @@ static uint16_t fifoCount() {
   return ((uint16_t)cnt[0] << 8) | cnt[1];
 }
 
+static uint32_t fifoOnUs;  // samples taken before this are not in the FIFO after a reset
+
 static void resetFifo() {
   writeReg(REG_FIFO_EN, 0x00);
   writeReg(REG_USER_CTRL, 0x04);  // FIFO_RESET
   writeReg(REG_USER_CTRL, 0x40);  // FIFO_EN
+  fifoOnUs = micros();
   writeReg(REG_FIFO_EN, 0xF8);    // temperature, gyro x y z, accelerometer: 14 bytes a sample
   readReg(REG_INT_STATUS);        // FIFO_RESET leaves the overflow flag: reading clears it
 }
@@ -259,26 +262,34 @@ static uint32_t tickUs(uint32_t k) {  // the best estimate of tick(k)
 // `fallback` if the grid is unknown or nothing arrives).
 static uint32_t firstAfterReset(uint32_t fallback) {
   uint32_t P = periodUs();
-  uint32_t start = micros(), prevLatch = start, prevFrom = start;
+  uint32_t start = micros(), prevFrom = fifoOnUs;
   while ((uint32_t)(micros() - start) < 3 * P + 2000UL) {
     uint16_t count = fifoCount();
     if (count == 0xFFFF) break;
-    // the high byte is the fourth of the transfer's seven bytes: latched about 3/5 through it
-    uint32_t latch = latchFromUs + (latchToUs - latchFromUs) * 3 / 5;
     if (count >= SAMPLE_BYTES) {
       uint8_t c = count / SAMPLE_BYTES;
+      // the first new sample was taken after the previous count began and, c - 1 periods
+      // before the newest, before this count ended
+      uint32_t lo = prevFrom, hi = latchToUs - (uint32_t)(c - 1) * P;
       uint32_t k = fallback;
-      if (gridKnown) {  // the first came between the two counts, P (c - 1) before the newest
-        uint32_t mid = prevLatch + (latch - prevLatch) / 2 - (uint32_t)(c - 1) * P;
-        int32_t d = (int32_t)(mid - tickUs(gridIdx));
-        int32_t steps = (d >= 0 ? d + (int32_t)P / 2 : d - (int32_t)P / 2) / (int32_t)P;
-        k = gridIdx + steps;
+      if (gridKnown) {  // the sample number whose place on the grid overlaps (lo, hi] most
+        int32_t d = (int32_t)(lo + (hi - lo) / 2 - tickUs(gridIdx));
+        uint32_t k0 = gridIdx + (d >= 0 ? d + (int32_t)P / 2 : d - (int32_t)P / 2) / (int32_t)P;
+        int32_t best = INT32_MIN;
+        for (uint32_t j = k0 - 1; j != k0 + 2; j++) {
+          uint32_t off = (uint32_t)((int32_t)(j - gridIdx) * (int32_t)P);
+          uint32_t gl = gridLo + off, gh = gridHi + off;
+          uint32_t a = (int32_t)(gl - lo) > 0 ? gl : lo, b = (int32_t)(gh - hi) < 0 ? gh : hi;
+          int32_t overlap = (int32_t)(b - a);
+          if (overlap > best) {
+            best = overlap;
+            k = j;
+          }
+        }
       }
-      // the first after the previous count began, the newest before this one ended
-      gridObserve(k + c - 1, prevFrom + (uint32_t)c * P, latchToUs);
+      gridObserve(k + c - 1, lo + (uint32_t)c * P, latchToUs);
       return k;
     }
-    prevLatch = latch;
     prevFrom = latchFromUs;
   }
   return fallback;

@@ -20,6 +20,9 @@ I2C_BITS_PER_SAMPLE = 148.0
 CPU_S_PER_SAMPLE = 463e-6
 """AVR time per sample besides the bus, fitted to the emulated ceilings (the table in the docs)."""
 DEFAULT_I2C_HZ = 400_000
+UART_MARGIN = 0.97
+"""Share of the line a rate may fill: a ceiling at 99 % of the UART (889 Hz at 250 kbaud) is
+not one to record at."""
 
 
 def uart_baud(baud: int) -> float:
@@ -31,7 +34,7 @@ def uart_baud(baud: int) -> float:
 
 def capacity_hz(baud: int, i2c_hz: float = DEFAULT_I2C_HZ) -> float:
     """Samples per second the firmware sustains at ``baud`` with the sensor on ``i2c_hz``."""
-    uart = uart_baud(baud) / FRAME_BITS
+    uart = UART_MARGIN * uart_baud(baud) / FRAME_BITS
     i2c = 1.0 / (CPU_S_PER_SAMPLE + I2C_BITS_PER_SAMPLE / i2c_hz)
     return min(uart, i2c)
 

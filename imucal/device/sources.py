@@ -282,7 +282,7 @@ def _check_link(reply: sp.ConfigReply, src: SerialBinarySource) -> None:
     fits = link.highest_rate_hz(reply.baud, i2c_hz, reply.dlpf)
     raise ImucalError(f"at {reply.baud} baud with the sensor's I2C at {i2c_hz / 1000:g} kHz the "
                       f"firmware carries about {cap:.0f} samples/s: {rate:g} Hz would overflow the "
-                      f"FIFO over and over; use --rate {fits:g} or lower (docs/serial-protocol.md, "
+                      f"FIFO over and over; use --rate {fits:.0f} or lower (docs/serial-protocol.md, "
                       "rate ceilings)")
 
 
