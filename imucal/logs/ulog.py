@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imucal._numba import njit
 from imucal.errors import ImucalError
 from imucal.logs.common import (
     FRD_FRAME_NOTE,
@@ -96,21 +97,28 @@ def _pair(accel: tuple, gyro: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return ta, a, _interp3(ta, tg, g)
 
 
-class _TrackedFile(io.BufferedReader):
-    """The file pyulog reads, remembering its last read: a ULog has no end marker, so a file
-    cut short shows only as a last read that returned some but not all of the bytes asked."""
+def message_walk_end_reference(buf: np.ndarray, start: int) -> int:
+    """Where a walk over the ULog messages from ``start`` ends: every message is a u16 payload
+    size, a u8 type and the payload, so a complete file ends exactly at its size and a file cut
+    inside a message ends beyond it (plain Python; :func:`message_walk_end` is compiled)."""
+    pos, n = start, buf.size
+    while pos + 3 <= n:
+        pos += 3 + int(buf[pos]) + (int(buf[pos + 1]) << 8)
+    return pos if pos >= n else n + 1  # a partial 1–2 byte header is cut short too
 
-    last: tuple[int, int] = (0, 0)
 
-    def read(self, n: int | None = -1) -> bytes:
-        b = super().read(n)
-        self.last = (n if n is not None else -1, len(b))
-        return b
+@njit(cache=True)
+def message_walk_end(buf: np.ndarray, start: int) -> int:
+    pos, n = start, buf.size
+    while pos + 3 <= n:
+        pos += 3 + np.int64(buf[pos]) + (np.int64(buf[pos + 1]) << 8)
+    return pos if pos >= n else n + 1
 
-    @property
-    def cut_short(self) -> bool:
-        asked, got = self.last
-        return 0 < got < asked
+
+def cut_short(path: Path) -> bool:
+    """A ULog has no end marker: it was cut short when its last message is incomplete."""
+    buf = np.fromfile(path, np.uint8)
+    return buf.size > 16 and message_walk_end(buf, 16) > buf.size
 
 
 def _logged_topics(path: Path) -> list[str]:
@@ -130,21 +138,18 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
 
     name = path.name
     stderr = io.StringIO()
-    fh = _TrackedFile(io.FileIO(path, "rb"), buffer_size=1 << 16)
     try:
         with contextlib.redirect_stdout(stderr), contextlib.redirect_stderr(stderr):
-            ulog = ULog(fh, message_name_filter_list=TOPICS)
+            ulog = ULog(str(path), message_name_filter_list=TOPICS)
     except Exception as exc:  # noqa: BLE001 - pyulog raises bare exceptions on damage
         raise ImucalError(f"{name}: not a readable ULog ({type(exc).__name__}: {exc}); the file "
                           "is damaged before its first data") from None
-    finally:
-        fh.close()
     notes: list[str] = []
     warns: list[str] = []
     if ulog.file_corruption:
         warns.append("the ULog is corrupt in places: pyulog skipped the damaged bytes and read "
                      "on (samples there are missing, counted as gaps)")
-    if fh.cut_short:
+    if not ulog.file_corruption and not ulog.has_data_appended and cut_short(path):
         warns.append("the file is cut short (the recording did not end cleanly): read up to "
                      "its last complete message")
     topics = sorted(ulog.message_formats)
