@@ -124,20 +124,6 @@ GYRO_TRANSIENT_LSB = 3000.0
 SETTLE_TAU_S = 0.01
 
 
-def chip_output(samples: np.ndarray, dlpf: int, div: int) -> np.ndarray:
-    """What an MPU-6050 puts in its FIFO for the true signal ``samples`` (one row per tick of a
-    sample clock started at wake with this configuration): above 1 kHz the accelerometer (1 kHz
-    output) repeats its value until the next 1 ms update."""
-    out = samples.astype(np.int16).copy()
-    period_ns = (125_000 if dlpf in (0, 7) else 1_000_000) * (1 + div)
-    if period_ns < 1_000_000:  # accel row of a tick: the first tick at or after its 1 ms update
-        k = np.arange(len(out), dtype=np.int64)
-        ms = ((k + 1) * period_ns) // 1_000_000  # tick k comes (k + 1) periods after wake
-        first = -(-(ms * 1_000_000) // period_ns) - 1
-        out[:, 0:3] = out[np.maximum(first, 0), 0:3]
-    return out
-
-
 class FakeMpuBus:
     """An smbus2-like bus with a register-level MPU-6050 that behaves like the chip in the ways
     a reader can get wrong (register map RM-MPU-6000A rev 4.2), on its own clock:

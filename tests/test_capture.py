@@ -287,6 +287,8 @@ def test_i2c_rate_either_keeps_up_or_is_refused(tmp_path, bus_hz, rate, keeps_up
     s, stats = record_i2c(tmp_path, bus, i2c_source(bus, rate=rate))
     where = identify(bus, s.raw)
     assert s.dropped == 0 and stats.overflows == 0 and s.samples > 1500
+    # 333 Hz keeps a 62.5 kHz bus 76 % busy: accepted with a warning
+    assert any("% busy" in e for e in stats.events) == (bus_hz < 400e3)
     assert np.array_equal(where, where[0] + np.arange(s.samples))
 
 

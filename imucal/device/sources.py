@@ -228,6 +228,13 @@ class I2CSource:
         notes = [n for n in (chip.differs and f"the chip is an {chip.name}: {chip.differs}",
                              mpu6050.accel_repeat_note(dlpf, div)) if n]
         self.events = list(notes)
+        if self.rate > 0.7 * self.capacity_hz:  # little slack: after a stall it barely catches up
+            fifo_ms = 1000 * (chip.fifo_bytes // 14) / self.rate
+            self.events.append(f"the I2C bus carries about {self.capacity_hz:.0f} samples/s: "
+                               f"{self.rate:g} Hz keeps it {100 * self.rate / self.capacity_hz:.0f}"
+                               f" % busy, so after a stall the FIFO ({fifo_ms:.0f} ms) is slow to "
+                               "drain and fills up easily (a faster bus clock helps: "
+                               "docs/serial-protocol.md, Linux I2C)")
         self.config = SensorConfig(accel_range_g=accel_range_g, gyro_range_dps=gyro_range_dps,
                                    dlpf_cfg=dlpf, smplrt_div=div, rate_hz=self.rate,
                                    i2c_address=address, source="i2c", host=_hostname(),
