@@ -410,3 +410,48 @@ def test_multirotor_turn_is_coordinated():
     _, _, yaw = quat.to_euler(mo.q[-1:])
     expect = 0.3 + rate * (3.0 + 10.0) - 0.2 * (2.0 + 5.0)
     assert np.angle(np.exp(1j * (yaw[0] - expect))) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_preflight_loop_equals_reference():
+    from imucal.algo.attitude.preflight import preflight_loop, preflight_loop_reference
+
+    rng = np.random.default_rng(8)
+    n = 2000
+    t = np.cumsum(rng.uniform(0.004, 0.006, n))
+    g = np.radians([1.0, -3.0, 5.0]) + rng.normal(0, 0.01, (n, 3))
+    a = np.array([0.5, -1.0, 9.7]) + rng.normal(0, 0.3, (n, 3))
+    q0 = quat.normalize(np.array([1.0, 0.05, -0.02, 0.4]))
+    q1, d1 = preflight_loop(g, a, t, q0)
+    q2, d2 = preflight_loop_reference(g, a, t, q0)
+    assert np.allclose(q1, q2, atol=1e-12) and np.allclose(d1, d2, atol=1e-12)
+
+
+def test_preflight_calibration_on_an_idling_drone(tmp_path):
+    """Standing on the ground with the motors idling (1.5 g rotor vibration), tilted, warming:
+    the pre-flight loop finds the horizontal gyro axes' drift within 0.005 rad/s of the truth
+    at the end in 30 s, and the calibration file it writes removes it."""
+    from imucal.io.calibration_file import read_calibration
+
+    p = tmp_path / "ground.mcap"
+    simulate(SimSettings(scenario="preflight", seed=4, duration_s=30.0, vibration_g=1.5)).write(p)
+    d = load_imu(p)
+    tp = d.truth_params
+    truth = np.array(tp["gyro_bias"]) + np.array(tp["gyro_tempco"]) * (
+        d.temp[-200:].mean() - tp["temp_ref_c"])
+    out = tmp_path / "pf.json"
+    obj = json.loads(run_cli("calibrate", p, "--method", "preflight", "--latitude", "50.45",
+                             "-o", out, "--json").stdout)
+    b = np.array(obj["preflight"]["residual_bias"])
+    assert np.abs(b - truth).max() < 0.005, (b, truth)
+    assert obj["preflight"]["units"] == "rad/s"
+    assert obj["preflight"]["seconds"] == pytest.approx(30, abs=0.1)
+    cal = read_calibration(out)
+    assert np.allclose(cal.gyro_bias, b) and np.allclose(cal.gyro_matrix, np.eye(3))
+
+
+def test_preflight_refuses_a_flight(flight_session):
+    from conftest import assert_one_line_error
+
+    r = run_cli("calibrate", flight_session, "--method", "preflight", check=False)
+    assert r.returncode == 2
+    assert_one_line_error(r, "standing still")

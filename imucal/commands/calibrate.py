@@ -19,6 +19,7 @@ from imucal.commands.common import (
     GYRO_UNIT,
     AccelRange,
     AccelUnit,
+    CalibrationPath,
     GyroRange,
     GyroUnit,
     ImuInstance,
@@ -42,7 +43,9 @@ def calibrate_cmd(
     method: Annotated[str, typer.Option(help="auto: multi-position when there are at least "
                                         "--min-poses poses, else six-position; six: axis up/down "
                                         "closed form; multi: nonlinear least squares on "
-                                        "‖C·(l − b)‖ = g.")] = "auto",
+                                        "‖C·(l − b)‖ = g; preflight: the gyro bias only, from a "
+                                        "session standing still before take-off (motors idling "
+                                        "allowed), by the thesis' pre-flight loop.")] = "auto",
     gravity: Annotated[float | None, typer.Option(help="Local gravity, m/s².")] = None,
     latitude: Annotated[float | None, typer.Option(
         help="Latitude, deg: local gravity from the normal-gravity formula, and the vertical "
@@ -77,6 +80,7 @@ def calibrate_cmd(
     export: Annotated[str | None, typer.Option(
         help="Also print the calibration for another tool: i2cdevlib (MPU-6050 offset "
         "registers and the setXAccelOffset(…) lines for an Arduino sketch).")] = None,
+    calibration: CalibrationPath = None,
     json_out: JsonFlag = False,
     accel_unit: AccelUnit = ACCEL_UNIT,
     gyro_unit: GyroUnit = GYRO_UNIT,
@@ -95,7 +99,16 @@ def calibrate_cmd(
     from imucal.io.calibration_file import write_calibration
     from imucal.io.output import atomic_output, check_outputs
 
-    check_outputs({"-o": output}, [session])
+    check_outputs({"-o": output}, [session, calibration])
+    if method == "preflight":
+        from imucal.commands.preflight import preflight_cmd
+
+        preflight_cmd(session, output, calibration, latitude, json_out, accel_unit, gyro_unit,
+                      accel_range, gyro_range, imu, topic)
+        return
+    if calibration is not None:
+        raise ImucalError("--calibration is for --method preflight (the calibration whose gyro "
+                          "bias it replaces)")
     if export is not None and export not in EXPORTS:
         raise ImucalError(f"--export must be one of {', '.join(EXPORTS)}")
     settings = CalibrationSettings(

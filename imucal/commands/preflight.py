@@ -1,0 +1,45 @@
+"""`imucal calibrate --method preflight`: the gyro bias from a session standing still before
+take-off (the thesis' pre-flight calibration); the rest of `calibrate` is in calibrate.py."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from rich.markup import escape
+
+from imucal.commands.common import console, load_input, print_json, warn
+
+
+def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
+                  latitude: float | None, json_out: bool, accel_unit: str, gyro_unit: str,
+                  accel_range: int, gyro_range: int, imu, topic) -> None:
+    from imucal.analysis.preflight import preflight_calibration
+    from imucal.io.calibration_file import read_calibration, write_calibration
+    from imucal.io.output import atomic_output
+
+    base = read_calibration(calibration) if calibration is not None else None
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
+                      imu=imu, topic=topic)
+    res = preflight_calibration(data, base=base, latitude_deg=latitude)
+    obj = res.to_json()
+    if output is not None:
+        with atomic_output(output) as tmp:
+            write_calibration(tmp, obj)
+    for n in res.notes:
+        warn(n)
+    if json_out:
+        print_json(obj)
+        return
+    console.print(f"{escape(data.name)}: pre-flight gyro calibration over {res.seconds:.1f} s "
+                  f"({res.still_fraction:.0%} still)")
+    deg = np.degrees
+    console.print("  residual gyro bias, deg/s: " + ", ".join(
+        f"{ax} {deg(v):+.4f} ± {deg(s):.4f}" for ax, v, s in zip(
+            "xyz", res.residual_bias, res.sigma, strict=True)))
+    console.print(f"  horizontal axes from the loop's integral correction, the vertical "
+                  f"(up = {np.round(res.up, 3).tolist()}) from the mean; Earth rate "
+                  f"{res.earth_rate}")
+    console.print(f"  new gyro bias: {np.round(deg(res.bias), 4).tolist()} deg/s")
+    if output is not None:
+        console.print(f"[green]wrote[/] {escape(str(output))}")
