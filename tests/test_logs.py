@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -482,3 +483,180 @@ def test_ulog_message_walk_compiled_equals_reference():
             assert message_walk_end(buf, 16) == message_walk_end_reference(buf, 16)
         if name != "sample_appended_multiple.ulg":  # appended data need not walk cleanly
             assert message_walk_end(raw, 16) == raw.size  # a complete file ends on its size
+
+
+# ------------------------------------------------------------------ synthetic raw/FIFO/batch logs
+_ULOG_TYPES = {"uint64_t": "Q", "int64_t": "q", "uint32_t": "I", "int32_t": "i",
+               "uint16_t": "H", "int16_t": "h", "uint8_t": "B", "int8_t": "b", "float": "f",
+               "double": "d", "bool": "?"}
+
+
+def _ulog_file(path: Path, topics: dict, data: list) -> None:
+    """A minimal ULog (the format spec: header, flag bits, F/A/D messages). ``topics``:
+    name → [(type, field)] (a type may be 'int16_t[32]'); ``data``: (name, multi_id, values)."""
+    out = bytearray(b"ULog\x01\x12\x35" + bytes([1]) + struct.pack("<Q", 0))
+
+    def msg(kind: str, body: bytes) -> None:
+        out.extend(struct.pack("<HB", len(body), ord(kind)) + body)
+
+    msg("B", bytes(40))  # flag bits: no compat/incompat flags, no appended data
+    structs = {}
+    for name, fields in topics.items():
+        msg("F", (name + ":" + "".join(f"{t} {f};" for t, f in fields)).encode())
+        fmt = "<"
+        for t, _field in fields:
+            base, _, count = t.partition("[")
+            fmt += count.rstrip("]") + _ULOG_TYPES[base]
+        structs[name] = (struct.Struct(fmt), fields)
+    ids: dict = {}
+    for name, multi, _ in data:
+        if (name, multi) not in ids:
+            ids[(name, multi)] = len(ids)
+            msg("A", struct.pack("<BH", multi, ids[(name, multi)]) + name.encode())
+    for name, multi, values in data:
+        st, fields = structs[name]
+        flat: list = []
+        for t, f in fields:
+            flat.extend(list(values[f]) if "[" in t else [values[f]])
+        msg("D", struct.pack("<H", ids[(name, multi)]) + st.pack(*flat))
+    path.write_bytes(bytes(out))
+
+
+_DF_STRUCT = {"Q": "Q", "B": "B", "f": "f", "H": "H", "a": "32h", "I": "I", "h": "h"}
+
+
+def _df_file(path: Path, fmts: dict, records: list) -> None:
+    """A minimal DataFlash log: FMT records, then ``records`` [(name, values)]; ``fmts``:
+    name → (type id, format, columns)."""
+    out = bytearray()
+    fmt_fmt = "<BB4s16s64s"
+
+    def rec(t: int, body: bytes) -> None:
+        out.extend(b"\xa3\x95" + bytes([t]) + body)
+
+    rec(0x80, struct.pack(fmt_fmt, 0x80, 89, b"FMT", b"BBnNZ", b"Type,Length,Name,Format,Columns"))
+    structs = {}
+    for name, (t, f, cols) in fmts.items():
+        st = struct.Struct("<" + "".join(_DF_STRUCT[c] for c in f))
+        structs[name] = (t, st)
+        rec(0x80, struct.pack(fmt_fmt, t, st.size + 3, name.encode(), f.encode(), cols.encode()))
+    for name, vals in records:
+        t, st = structs[name]
+        flat: list = []
+        for v in vals:
+            flat.extend(v if isinstance(v, (list, tuple, np.ndarray)) else [v])
+        rec(t, st.pack(*flat))
+    path.write_bytes(bytes(out))
+
+
+FIFO_FIELDS = [("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"),
+               ("uint32_t", "device_id"), ("float", "dt"), ("float", "scale"),
+               ("uint8_t", "samples"), ("int16_t[32]", "x"), ("int16_t[32]", "y"),
+               ("int16_t[32]", "z")]
+SENSOR_FIELDS = [("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"),
+                 ("uint32_t", "device_id"), ("float", "x"), ("float", "y"), ("float", "z"),
+                 ("float", "temperature")]
+
+
+def test_px4_fifo_topics_unroll(tmp_path):
+    """sensor_*_fifo: `samples` int16 values × scale per message, dt µs apart, the newest at
+    timestamp_sample; the temperature from the same device's sensor_accel."""
+    from imucal.logs import SourceSelection, read_log
+
+    rng = np.random.default_rng(1)
+    data, t_true, a_true, g_true = [], [], [], []
+    t = 1_000_000
+    for m in range(60):
+        n = int(rng.integers(5, 12))
+        t += n * 125
+        for name, sink in (("sensor_accel_fifo", a_true), ("sensor_gyro_fifo", g_true)):
+            x = rng.integers(-2000, 2000, (3, 32))
+            data.append((name, 0, {"timestamp": t + 50, "timestamp_sample": t, "device_id": 77,
+                                   "dt": 125.0, "scale": 0.01, "samples": n, "x": x[0],
+                                   "y": x[1], "z": x[2]}))
+            sink.append(x[:, :n].T * np.float32(0.01))
+        t_true.append(t - (n - 1 - np.arange(n)) * 125)
+        if m % 10 == 0:
+            for nm in ("sensor_accel", "sensor_gyro"):
+                data.append((nm, 0, {"timestamp": t, "timestamp_sample": t, "device_id": 77,
+                                     "x": 0.0, "y": 0.0, "z": -9.8, "temperature": 40.0 + m}))
+    path = tmp_path / "fifo.ulg"
+    _ulog_file(path, {"sensor_accel_fifo": FIFO_FIELDS, "sensor_gyro_fifo": FIFO_FIELDS,
+                      "sensor_accel": SENSOR_FIELDS, "sensor_gyro": SENSOR_FIELDS}, data)
+    d = read_log(path)  # 8 kHz FIFO beats the 1-per-10-messages sensor_accel
+    assert d.log_info["source"]["topic"] == "sensor_accel_fifo"
+    tt = np.concatenate(t_true) * 1e-6
+    assert d.n == tt.size and np.allclose(d.t, tt - tt[0]) and d.rate_hz == pytest.approx(8000)
+    assert np.allclose(d.accel, np.concatenate(a_true) * [1, -1, -1], atol=1e-6)
+    assert np.allclose(d.gyro, np.concatenate(g_true) * [1, -1, -1], atol=1e-6)
+    assert d.temp is not None and 40 <= d.temp.min() and d.temp.max() <= 90
+    assert len(d.gaps) == 0
+    slow = read_log(path, SourceSelection(topic="sensor_accel"))
+    assert slow.n == 6 and slow.accel[0, 2] == pytest.approx(9.8)
+
+
+DF_FORMATS = {
+    "ACC": (201, "QBQfff", "TimeUS,I,SampleUS,AccX,AccY,AccZ"),
+    "GYR": (202, "QBQfff", "TimeUS,I,SampleUS,GyrX,GyrY,GyrZ"),
+    "ISBH": (203, "QHBBHHQf", "TimeUS,N,type,instance,mul,smp_cnt,SampleUS,smp_rate"),
+    "ISBD": (204, "QHHaaa", "TimeUS,N,seqno,x,y,z"),
+    "IMU": (205, "QBffffffIIfBBHH", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ,EG,EA,T,GH,AH,GHz,AHz"),
+}
+
+
+def test_dataflash_raw_and_batch_sampler(tmp_path):
+    from pymavlink import DFReader
+
+    from imucal.logs import SourceSelection, read_log
+
+    rng = np.random.default_rng(0)
+    n = 400
+    acc = rng.normal(0, 1, (n, 3)).astype(np.float32)
+    gyr = rng.normal(0, 0.1, (n, 3)).astype(np.float32)
+    recs = []
+    for k in range(n):
+        t = 1_000_000 + k * 1000
+        if k == 200:
+            continue  # one raw sample lost
+        recs.append(("ACC", (t + 5, 0, t, *acc[k])))
+        recs.append(("GYR", (t + 5, 0, t, *gyr[k])))
+        if k % 10 == 0:
+            recs.append(("IMU", (t, 0, *gyr[k], *acc[k], 0, 0, 45.0 + k / 1000, 1, 1, 100, 100)))
+    batches = {}
+    for b in range(3):
+        for typ in (0, 1):
+            recs.append(("ISBH", (2_000_000 + b, b * 2 + typ, typ, 0, 1000, 64,
+                                  2_000_000 + b * 100_000, 1000.0)))
+            vals = rng.integers(-3000, 3000, (2, 3, 32))
+            for s in range(2):
+                recs.append(("ISBD", (2_000_000 + b, b * 2 + typ, s, *vals[s])))
+            batches[(b, typ)] = np.concatenate([vals[0], vals[1]], axis=1).T / 1000.0
+    path = tmp_path / "raw.bin"
+    _df_file(path, DF_FORMATS, recs)
+    # pymavlink reads the synthetic file as we meant it
+    r = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    assert r.recv_match(type="ISBD").to_dict()["seqno"] == 0
+
+    raw = read_log(path)  # 1 kHz raw ACC/GYR: the highest rate with both
+    assert raw.log_info["source"]["names"] == ["ACC", "GYR"] and raw.n == n - 1
+    keep = np.arange(n) != 200
+    assert np.array_equal(raw.accel, acc[keep].astype(float) * [1, -1, -1])
+    assert np.allclose(raw.gyro, gyr[keep].astype(float) * [1, -1, -1])
+    assert raw.dropped == 1 and raw.temp is not None  # temperature from IMU[0]
+    batch = read_log(path, SourceSelection(topic="ISBH"))
+    assert batch.n == 3 * 64 and batch.rate_hz == pytest.approx(1000)
+    a_true = np.concatenate([batches[(b, 0)] for b in range(3)]) * [1, -1, -1]
+    g_true = np.concatenate([batches[(b, 1)] for b in range(3)]) * [1, -1, -1]
+    assert np.allclose(batch.accel, a_true) and np.allclose(batch.gyro, g_true)
+    t_true = np.concatenate([2.0 + b * 0.1 + np.arange(64) * 1e-3 for b in range(3)])
+    assert np.allclose(batch.t, t_true - t_true[0]) and len(batch.gaps) == 2
+
+
+def test_capture_writes_the_ros_imu_channel(tmp_path):
+    out = tmp_path / "cap.mcap"
+    run_cli("capture", "--source", "sim", "--scenario", "static", "--duration", "2", "--speed",
+            "20", "--ros-imu", "-o", out)
+    s = read_session(out)
+    chans = {c["topic"]: c["messages"] for c in s.channels}
+    assert s.samples > 100 and chans[ss.ROS_IMU_TOPIC] == s.samples
+    assert len(_any_reader_messages(out)["/imu/data"]) == s.samples
