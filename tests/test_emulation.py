@@ -74,7 +74,7 @@ def run_emulated(built, raw: np.ndarray, capture_args: list[str], emu_s: float =
 
 
 def record_overloaded(built, raw: np.ndarray, rate: float, dlpf: int, seconds: float,
-                      elf: Path | None = None):
+                      elf: Path | None = None, harness_args: tuple[str, ...] = ()):
     """Records a rate above the link's ceiling through the library (the CLI refuses it)."""
     from imucal.device import capture as cap
     from imucal.device.sources import SerialBinarySource
@@ -86,8 +86,8 @@ def record_overloaded(built, raw: np.ndarray, rate: float, dlpf: int, seconds: f
     if PTY.is_symlink() or PTY.exists():
         PTY.unlink()
     proc = subprocess.Popen([str(harness), str(elf or elf_default), str(samples), "-t", "30",
-                             "-w", "90", "-s", str(status)], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+                             "-w", "90", "-s", str(status), *harness_args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         for _ in range(100):
             if PTY.exists():
@@ -220,6 +220,22 @@ def test_overload_counts_every_loss_exactly(built):
                for i, w in enumerate(where[:400]))
     assert len(np.unique(acc[:400], axis=0)) < 150
     assert "accelerometer repeats" in s.config.note
+
+
+def test_loss_counts_with_a_chip_clock_off_the_crystal(built):
+    """A real chip's sample clock is not the Arduino's crystal: 0.5 % off, the bounds that follow
+    it keep every overflow's count within two samples (in the emulator: within one, mostly
+    exact), the stored samples still all genuine and in order."""
+    rng = np.random.default_rng(5)
+    raw = rng.integers(-3000, 3000, (16000, 7)).astype(np.int16)
+    s, stats, regs, log = record_overloaded(built, raw, 4000.0, 0, 1.5,
+                                            harness_args=("-C", "5000"))
+    where = truth_index(raw, s.raw)
+    assert (where >= 0).all() and np.all(np.diff(where) > 0)
+    c = s.unwrapped_counter()
+    jumps = np.flatnonzero(np.diff(c) > 1)
+    error = np.diff(c)[jumps] - np.diff(where)[jumps]
+    assert len(jumps) >= 20 and np.abs(error).max() <= 2 and np.abs(error).mean() < 1, error
 
 
 def test_clone_chip_is_recorded_and_named(built):

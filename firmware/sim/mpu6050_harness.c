@@ -32,10 +32,11 @@
  * - the 1024-byte FIFO overwrites its oldest *bytes* when full (so it loses its 14-byte
  *   alignment) and raises INT_STATUS.FIFO_OFLOW, which only a read of INT_STATUS clears —
  *   FIFO_RESET does not; the chip keeps sampling during a transfer;
- * - FIFO_COUNT is latched when FIFO_COUNTH is read; reading an empty FIFO repeats the last byte.
+ * - FIFO_COUNT is latched when FIFO_COUNTH is read; reading an empty FIFO repeats the last byte;
+ * - -C ppm puts the sample clock off the AVR's crystal (a real chip's is, by up to about 1 %).
  *
  * usage: mpu6050_harness FIRMWARE.elf SAMPLES.bin [-t emulated_seconds] [-w wall_seconds]
- *                        [-s status_file] [-W who_am_i]
+ *                        [-s status_file] [-W who_am_i] [-C clock_ppm]
  * Stops by itself after the emulated time, the wall-clock limit, or half a second of emulated
  * time after the last sample; writes the final register values and counts to the status file.
  */
@@ -89,6 +90,8 @@ typedef struct {
 	avr_cycle_count_t done_at;
 	avr_cycle_count_t read_from, fifo_read_cycles;
 	long fifo_reads;
+	double clock_ppm;          /* the chip's sample clock error against the AVR's crystal */
+	double phase;              /* the fraction of a cycle the sample clock carries */
 	long streaming_overflows;  /* overflow episodes a reader saw (it read the count during them) */
 	int episode_seen;
 } mpu_t;
@@ -210,7 +213,10 @@ static avr_cycle_count_t sample_tick(avr_t *avr, avr_cycle_count_t when, void *p
 	} else if (m->tick >= m->total && !m->done_at) {
 		m->done_at = when;
 	}
-	return when + (avr_cycle_count_t)(period_us(m) * avr->frequency / 1e6);
+	m->phase += period_us(m) * (1.0 + 1e-6 * m->clock_ppm) * avr->frequency / 1e6;
+	avr_cycle_count_t step = (avr_cycle_count_t)m->phase;
+	m->phase -= (double)step;
+	return when + step;
 }
 
 static void reset_regs(mpu_t *m) {
@@ -456,13 +462,16 @@ int main(int argc, char **argv) {
 		else if (!strcmp(argv[i], "-w")) wall_s = atof(argv[i + 1]);
 		else if (!strcmp(argv[i], "-s")) status_path = argv[i + 1];
 		else if (!strcmp(argv[i], "-W")) who = (uint8_t)strtol(argv[i + 1], NULL, 0);
+		else if (!strcmp(argv[i], "-C")) mpu.clock_ppm = atof(argv[i + 1]);
 	}
 	FILE *f = fopen(argv[2], "rb");
 	if (!f) { perror(argv[2]); return 2; }
 	fseek(f, 0, SEEK_END);
 	long size = ftell(f);
 	fseek(f, 0, SEEK_SET);
+	double ppm = mpu.clock_ppm;
 	memset(&mpu, 0, sizeof(mpu));
+	mpu.clock_ppm = ppm;
 	mpu.samples = malloc(size > 0 ? size : 1);
 	if (fread(mpu.samples, 1, size, f) != (size_t)size) { perror("read"); return 2; }
 	fclose(f);
