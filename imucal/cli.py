@@ -49,10 +49,11 @@ def _register() -> None:
         replay,
         report,
         simulate,
+        tempcal,
     )
 
-    for module in (capture, simulate, import_log, info, calibrate, drift, fuse, report, export,
-                   repair, replay):
+    for module in (capture, simulate, import_log, info, calibrate, tempcal, drift, fuse, report,
+                   export, repair, replay):
         module.register(app)
 
 

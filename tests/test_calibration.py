@@ -299,7 +299,7 @@ def test_calibrate_cli_contract_and_apply(tmp_path, multi_session):
     printed = json.loads(proc.stdout)
     on_disk = json.loads(cal.read_text())
     assert printed["accel"] == on_disk["accel"] and printed["gyro"] == on_disk["gyro"]
-    assert on_disk["format"] == "imucal-calibration/1"
+    assert on_disk["format"] == "imucal-calibration/2"  # /2: may hold a temperature model
     assert on_disk["model"] == "corrected = matrix @ (measured - bias)"
     assert math.isclose(on_disk["gravity"], 9.8111, abs_tol=1e-3)
     for k in ("bias", "matrix", "residual_rms"):

@@ -34,21 +34,26 @@ def test_demo_writes_everything_quickly(demo):
     out, proc, seconds = demo
     assert seconds < 60
     for name in ("report.html", "flight_report.csv", "summary.csv", "cal.json", "imu.yaml",
-                 "calibration.mcap", "still.mcap", "flight.mcap"):
+                 "calibration.mcap", "warm-up.mcap", "still.mcap", "flight.mcap"):
         assert (out / name).exists(), name
     assert "report.html" in proc.stdout and "finished" in proc.stdout
     html = (out / "report.html").read_text()
     assert len(html.encode()) < 5e6
     cal = json.loads((out / "cal.json").read_text())
-    assert cal["format"] == "imucal-calibration/1"
+    assert cal["format"] == "imucal-calibration/2"
+    assert cal["reference_temperature_c"] == cal["temperature_c"]["mean"]
+    assert cal["temperature_model"]["valid_range_c"][1] - cal["temperature_model"][
+        "valid_range_c"][0] > 30  # the warm-up's model extends the multi-position calibration
     header = (out / "flight_report.csv").read_text().splitlines()[0]
     assert header == "t,ax,ay,az,gx,gy,gz,temp,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz"
     summary = (out / "summary.csv").read_text()
     assert "accel_bias" in summary and "gyro_white" in summary and "best_gain" in summary
+    assert "gyro_spread_after" in summary
 
 
 SECTIONS = ["Session: calibration.mcap", "Raw time series", "Static intervals and pose norms",
-            "Calibration", "Allan deviation and noise parameters",
+            "Calibration", "Session: warm-up.mcap", "Temperature calibration",
+            "Allan deviation and noise parameters",
             "Drift over time and against temperature", "Attitude (complementary)",
             "Attitude (smoother)", "Gain sweep (complementary)"]
 
@@ -57,7 +62,8 @@ def test_html_is_self_contained(demo):
     html = (demo[0] / "report.html").read_text()
     for s in SECTIONS:
         assert f"<h2>{s}</h2>" in html, s
-    assert html.count("<svg") >= 11  # 3 time series, norms, 2 Allan, 2 drift, 2 attitude, sweep
+    assert html.count("<svg") >= 14  # 4 time series, norms, 2 temperature models, 2 Allan,
+    # 2 drift, 2 attitude, sweep
     # nothing to fetch: no external URLs in src/href/url(), no scripts, a CSP that forbids it
     assert not re.search(r"""(src|href)\s*=\s*["'](?!#|data:)""", html)
     assert "url(http" not in html and "<script" not in html.lower()

@@ -17,6 +17,7 @@ if TYPE_CHECKING:
     from imucal.analysis.calibrate import CalibrationResult, CalibrationSettings
     from imucal.analysis.drift import DriftResult
     from imucal.analysis.fuse import FuseResult, SweepResult
+    from imucal.analysis.tempcal import TempcalResult
     from imucal.io.calibration_file import Calibration
     from imucal.io.imu_data import ImuData
 
@@ -38,6 +39,8 @@ class ReportContent:
     """Attitude results and their inclination RMSE against the truth (deg), when known."""
     q_true: np.ndarray | None = None
     sweep: SweepResult | None = None
+    tempcal: TempcalResult | None = None
+    """The temperature model of a still recording through ≥ 10 °C (imucal.analysis.tempcal)."""
 
 
 def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration | None = None,
@@ -45,7 +48,8 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
             q_true: np.ndarray | None = None,
             progress: Callable[[str], None] | None = None) -> ReportContent:
     """Run what the session supports: calibration when it holds still poses, drift and noise
-    when it is still, attitude (and a gain sweep against truth) when it moves."""
+    (and the temperature model when the temperature changed by ≥ 10 °C) when it is still,
+    attitude (and a gain sweep against truth) when it moves."""
     from imucal.analysis.drift import drift
     from imucal.analysis.fuse import (
         fuse,
@@ -72,6 +76,8 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
             content.drift = drift(data)
         except ImucalError:
             content.drift = None  # e.g. a flight log whose gaps leave no whole window
+        step("temperature model")
+        content.tempcal = try_tempcal(raw)
     moving = still < 0.97 and content.calibration is None
     if attitude is not None:
         content.fused.append((attitude, inclination_rmse_deg(attitude.q, q_true)
@@ -100,3 +106,17 @@ def try_calibrate(data: ImuData, settings: CalibrationSettings | None = None,
             return calibrate(data, settings or DEFAULT_CALIBRATION), None
     except ImucalError as exc:
         return None, str(exc)
+
+
+def try_tempcal(data: ImuData) -> TempcalResult | None:
+    """The temperature model of a still recording through ≥ 10 °C, or None."""
+    from imucal.analysis.tempcal import DEFAULT_TEMPCAL, tempcal
+
+    t = data.temp
+    if t is None or not np.any(np.isfinite(t)) or \
+            np.nanmax(t) - np.nanmin(t) < DEFAULT_TEMPCAL.min_span_c:
+        return None
+    try:
+        return tempcal(data)
+    except ImucalError:
+        return None

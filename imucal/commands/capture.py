@@ -38,8 +38,13 @@ def capture_cmd(
     address: Annotated[str, typer.Option(help="I2C address of the MPU-6050 (AD0 low: 0x68, "
                                          "high: 0x69).")] = "0x68",
     guided: Annotated[str | None, typer.Option(
-        help="six-position or multi-position: guide a calibration capture pose by pose.",
-        show_default=False)] = None,
+        help="six-position or multi-position: guide a calibration capture pose by pose; "
+        "warm-up: a still capture for `imucal tempcal` that shows the temperature, its rise "
+        "rate and the span gathered, and stops at --target-span or when the temperature "
+        "stalls.", show_default=False)] = None,
+    target_span: Annotated[float, typer.Option(help="--guided warm-up: stop when the "
+                                               "temperature has changed by this much, °C.")]
+    = 30.0,
     poses: Annotated[int, typer.Option(help="Poses for --guided multi-position.")] = 26,
     samples_per_pose: Annotated[int, typer.Option(help="Samples per guided pose.")] = 4000,
     scenario: Annotated[str, typer.Option(help="sim source: the simulated scenario.")] = "static",
@@ -69,8 +74,10 @@ def capture_cmd(
         raise ImucalError(f"--gyro-range must be one of {mpu6050.GYRO_RANGES}")
     if dlpf not in mpu6050.DLPF_TABLE:
         raise ImucalError("--dlpf must be 0..6")
-    if guided not in (None, "six-position", "multi-position"):
-        raise ImucalError("--guided must be six-position or multi-position")
+    if guided not in (None, "six-position", "multi-position", "warm-up"):
+        raise ImucalError("--guided must be six-position, multi-position or warm-up")
+    if not target_span > 0:
+        raise ImucalError("--target-span must be positive (°C)")
     try:
         addr = int(address, 0)
     except ValueError:
@@ -121,7 +128,8 @@ def capture_cmd(
     try:
         view = None if live_settings is None else _live.start(
             src.config, live_settings,
-            poses_planned=None if guided is None else 6 if guided == "six-position" else poses)
+            poses_planned=None if guided in (None, "warm-up") else 6 if guided == "six-position"
+            else poses)
     except BaseException:
         src.close()
         raise
@@ -134,7 +142,12 @@ def capture_cmd(
 
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
-        if guided is not None:
+        if guided == "warm-up":
+            say(f"Leave the sensor still (start it cold); recording until the temperature has "
+                f"changed by {target_span:g} °C or stops changing.")
+            stats = _warm_up_live(cap, src, target, target_span, duration,
+                                  lambda: stopping["flag"], ros_imu, observer)
+        elif guided is not None:
             stats = cap.guided(src, target, guided, poses, samples_per_pose, say=say,
                                stop=lambda: stopping["flag"], ros_imu=ros_imu,
                                observer=observer)
@@ -223,6 +236,38 @@ def _record_live(cap, src, output, duration, stop, ros_imu: bool = False,
     with Live(table(cap.CaptureStats()), console=console, refresh_per_second=4) as live:
         return cap.record(src, output, duration, stop, on_update=lambda s: live.update(table(s)),
                           ros_imu=ros_imu, observer=observer)
+
+
+def _warm_up_live(cap, src, output, target_span, duration, stop, ros_imu, observer):
+    from rich.live import Live
+    from rich.table import Table
+
+    settings = cap.WarmupCaptureSettings(target_span_c=target_span)
+
+    def table(s, tr):
+        t = Table(show_header=False, box=None)
+        t.add_row("recording", str(output))
+        t.add_row("elapsed", f"{s.device_s:.0f} s")
+        t.add_row("temperature", "—" if s.temperature_c is None else f"{s.temperature_c:.2f} °C")
+        t.add_row("rise rate", f"{tr.rate_c_per_min:+.2f} °C/min")
+        frac = min(1.0, tr.span_c / target_span)
+        t.add_row("span", "[cyan]" + "█" * int(30 * frac) + "[/]" + "░" * (30 - int(30 * frac))
+                  + f" {tr.span_c:.1f} / {target_span:g} °C")
+        t.add_row("still", "[green]yes[/]" if s.still else "[yellow]moving: keep it still[/]")
+        return t
+
+    if not sys.stdout.isatty():
+        stats, tracker = cap.warm_up(src, output, settings, duration, stop, ros_imu=ros_imu,
+                                     observer=observer)
+    else:
+        with Live(console=console, refresh_per_second=4) as live:
+            stats, tracker = cap.warm_up(src, output, settings, duration, stop,
+                                         on_update=lambda s, tr: live.update(table(s, tr)),
+                                         ros_imu=ros_imu, observer=observer)
+    if tracker.span_c < 10.0:
+        warn(f"the temperature changed by only {tracker.span_c:.1f} °C: `imucal tempcal` needs "
+             "10 °C; start colder (e.g. after an hour in a fridge, sealed in a bag)")
+    return stats
 
 
 def register(app) -> None:

@@ -63,8 +63,9 @@ LogTopic = Annotated[
 ]
 CalibrationPath = Annotated[
     Path | None,
-    typer.Option("--calibration", help="Apply this calibration file (from `imucal calibrate -o`) "
-                 "to the samples first.", show_default=False),
+    typer.Option("--calibration", help="Apply this calibration file (from `imucal calibrate -o` "
+                 "or `imucal tempcal -o`) to the samples first; its temperature model, if any, "
+                 "per sample from the sample's temperature.", show_default=False),
 ]
 RosImuFlag = Annotated[
     bool, typer.Option("--ros-imu", help="Also write every sample as a standard "
@@ -109,9 +110,17 @@ def load_input_and_session(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: 
         for note in data.log_info["warnings"]:
             warn(f"{path.name}: {note}")
     if calibration is not None:
-        from imucal.io.calibration_file import apply_calibration, read_calibration
+        from imucal.io.calibration_file import (
+            apply_calibration,
+            read_calibration,
+            temperature_warning,
+        )
 
-        return apply_calibration(data, read_calibration(calibration)), session
+        cal = read_calibration(calibration)
+        w = temperature_warning(data, cal)
+        if w:
+            warn(w)
+        return apply_calibration(data, cal), session
     return data, session
 
 

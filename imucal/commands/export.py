@@ -46,7 +46,8 @@ def export_cmd(
 ) -> None:
     """Write a session's samples as a contract CSV in SI units.
 
-    Values are at the nominal sensitivities of the configured ranges (no calibration).
+    Values are at the nominal sensitivities of the configured ranges, or corrected with
+    --calibration (its temperature model, if any, per sample from the sample's temperature).
     Time t is in seconds from the first sample, from the device's sample counter (jitter
     removed); dropped samples leave gaps in t."""
     from imucal.io.imu_csv import write_imu_csv, write_reference_csv

@@ -83,6 +83,12 @@ def report_cmd(
     raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
                                           gyro_range, imu=imu, topic=topic)  # decoded once
     cal = read_calibration(calibration) if calibration is not None else None
+    if cal is not None:
+        from imucal.commands.common import warn
+        from imucal.io.calibration_file import temperature_warning
+
+        if w := temperature_warning(raw, cal):
+            warn(w)
     q_true = load_reference(raw, reference)
     att = None
     if attitude is not None:
@@ -113,8 +119,9 @@ def demo_cmd(
     seed: Annotated[int, typer.Option(help="Simulator seed.")] = 1,
 ) -> None:
     """Run the whole job with no hardware: simulate a multi-position calibration capture, a
-    still recording and a flight; calibrate, characterise the noise, fuse with the thesis'
-    filter at gain 0.95 and with the smoother, sweep the gain; write HTML and CSV reports."""
+    warm-up, a still recording and a flight; calibrate, fit bias against temperature,
+    characterise the noise, fuse with the thesis' filter at gain 0.95 and with the smoother,
+    sweep the gain; write HTML and CSV reports."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from imucal.analysis.calibrate import CalibrationSettings, calibrate
@@ -122,7 +129,13 @@ def demo_cmd(
     from imucal.analysis.fuse import fuse, inclination_rmse_deg, sweep
     from imucal.analysis.fuse_settings import ComplementaryFuse, SmootherFuse
     from imucal.analysis.report_plan import ReportContent
-    from imucal.io.calibration_file import apply_calibration, write_calibration
+    from imucal.analysis.tempcal import tempcal
+    from imucal.io.calibration_file import (
+        apply_calibration,
+        read_calibration,
+        read_calibration_json,
+        write_calibration,
+    )
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.load import load_imu
     from imucal.report.html_report import Report
@@ -133,13 +146,14 @@ def demo_cmd(
         write_html,
         write_summary,
     )
-    from imucal.sim.simulator import SimSettings, simulate
+    from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
     t0 = time.perf_counter()
     output.mkdir(parents=True, exist_ok=True)
-    paths = {k: output / f"{k}.mcap" for k in ("calibration", "still", "flight")}
-    steps = ["simulate calibration capture", "simulate still recording", "simulate flight",
-             "calibrate", "drift and noise", "fuse (complementary 0.95, smoother)", "gain sweep",
+    paths = {k: output / f"{k}.mcap" for k in ("calibration", "warm-up", "still", "flight")}
+    steps = ["simulate calibration capture", "simulate warm-up", "simulate still recording",
+             "simulate flight", "calibrate", "temperature model", "drift and noise",
+             "fuse (complementary 0.95, smoother)", "gain sweep",
              "reports"]
     with Progress(TextColumn("{task.description:38s}"), BarColumn(), TextColumn(
             "{task.completed}/{task.total}"), TimeElapsedColumn(), console=console) as prog:
@@ -152,24 +166,35 @@ def demo_cmd(
         simulate(SimSettings(scenario="multi-position", seed=seed, poses=26,
                              samples_per_pose=4000)).write(paths["calibration"])
         step(1)
+        # the same unit (seed) cold-started at 12 °C, warming to 48 °C in 5 minutes
+        simulate(SimSettings(scenario="warm-up", seed=seed, duration_s=300.0,
+                             warmup=WarmupSettings(start_c=12.0, end_c=48.0))).write(
+            paths["warm-up"])
+        step(2)
         simulate(SimSettings(scenario="static", seed=seed, duration_s=1800.0)).write(
             paths["still"])
-        step(2)
+        step(3)
         simulate(SimSettings(scenario="flight", seed=seed, duration_s=120.0)).write(
             paths["flight"])
-        step(3)
+        step(4)
         cal_data = load_imu(paths["calibration"])
         cal_result = calibrate(cal_data, CalibrationSettings(latitude_deg=50.45, height_m=180.0))
         cal_file = output / "cal.json"
-        cal = cal_result.calibration()
-        write_calibration(cal_file, cal)
-        step(4)
+        write_calibration(cal_file, cal_result.calibration())
+        step(5)
+        # the temperature model extends the multi-position calibration: one file
+        warm_data = load_imu(paths["warm-up"])
+        temp_result = tempcal(warm_data, static=read_calibration(cal_file),
+                              static_json=read_calibration_json(cal_file))
+        write_calibration(cal_file, temp_result.to_json())
+        cal = read_calibration(cal_file)
+        step(6)
         # the same seed simulates the same unit: its calibration applies to all three sessions
         still_raw = load_imu(paths["still"])
         still = apply_calibration(still_raw, cal)
         drift_result = drift(still)
         write_kalibr_yaml(output / "imu.yaml", drift_result.kalibr(), note="imucal demo")
-        step(5)
+        step(7)
         flight_raw = load_imu(paths["flight"])
         flight = apply_calibration(flight_raw, cal)
         q_true = flight.truth_q
@@ -177,16 +202,19 @@ def demo_cmd(
         best = fuse(flight, SmootherFuse())
         rm_comp = inclination_rmse_deg(comp.q, q_true)
         rm_best = inclination_rmse_deg(best.q, q_true)
-        step(6)
+        step(8)
         sw = sweep(flight, "complementary", None, q_true)
-        step(7)
-        rep = Report("imucal demo report", "three simulated MPU-6050 recordings: a 26-pose "
-                     "calibration capture, 30 minutes still, 2 minutes of flight")
+        step(9)
+        rep = Report("imucal demo report", "four simulated MPU-6050 recordings: a 26-pose "
+                     "calibration capture, a 5-minute warm-up from 12 to 48 °C, 30 minutes "
+                     "still, 2 minutes of flight")
         c1 = ReportContent(data=cal_data, raw=cal_data, calibration=cal_result)
+        c_warm = ReportContent(data=warm_data, raw=warm_data, tempcal=temp_result)
         c2 = ReportContent(data=still, raw=still_raw, drift=drift_result)
         c3 = ReportContent(data=flight, raw=flight_raw, fused=[(comp, rm_comp), (best, rm_best)],
                            q_true=q_true, sweep=sw)
         add_sections(rep, c1, "cal-")
+        add_sections(rep, c_warm, "warm-")
         add_sections(rep, c2, "still-")
         add_sections(rep, c3, "flight-")
         html_path = output / "report.html"
@@ -194,13 +222,20 @@ def demo_cmd(
         csv_path = output / "flight_report.csv"
         write_csv(csv_path, c3)
         summary = output / "summary.csv"
-        write_summary(summary, summary_rows(c1, "calibration") + summary_rows(c2, "still")
+        write_summary(summary, summary_rows(c1, "calibration") + summary_rows(c_warm, "warm-up")
+                      + summary_rows(c2, "still")
                       + summary_rows(c3, "flight"))
         step(len(steps))
     console.print(f"[bold]imucal demo[/] finished in {time.perf_counter() - t0:.1f} s:")
     console.print(f"  calibration: {len(cal_result.intervals)} poses, |a| − g residual "
                   f"{cal_result.residual_before * 1e3:.1f} → {cal_result.residual_after * 1e3:.1f}"
                   f" mm/s², written to {cal_file}")
+    sp = temp_result.spread()
+    console.print(f"  temperature model: {temp_result.span_c:.0f} °C warm-up, gyro bias spread "
+                  f"{max(sp['gyro']['before']) * 57.29578:.2f} → "
+                  f"{max(sp['gyro']['after']) * 57.29578:.3f} deg/s, accelerometer "
+                  f"{max(sp['accel']['before']) * 101.97:.1f} → "
+                  f"{max(sp['accel']['after']) * 101.97:.2f} mg (in {cal_file})")
     g = drift_result.sensors["gyro"].term("white")
     console.print(f"  noise: gyro density {max(v for v in g if v is not None):.2e} rad/s/√Hz "
                   f"(Kalibr file {output / 'imu.yaml'})")

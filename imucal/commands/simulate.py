@@ -20,7 +20,8 @@ def simulate_cmd(
         "flight (smooth ±60° roll/pitch manoeuvres with linear acceleration and motor "
         "vibration), drone (a multirotor: idling on the ground, then hovers that keep turning, "
         "long coordinated turns, rotor vibration of 0.5–3 g at 80–250 Hz aliased by the DLPF, "
-        "a warming sensor) or preflight (a multirotor standing on the ground, motors idling).",
+        "a warming sensor), preflight (a multirotor standing on the ground, motors idling) or "
+        "warm-up (still while the temperature rises, for `imucal tempcal`).",
         show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.mcap).",
                                          show_default=False)],
@@ -29,7 +30,8 @@ def simulate_cmd(
     rate: Annotated[float | None, typer.Option(
         help="Sample rate, Hz (1000/(1+SMPLRT_DIV)); default 100, flight 200.")] = None,
     duration: Annotated[float | None, typer.Option(
-        help="Length in s for static (default 600) and flight (default 120).")] = None,
+        help="Length in s for static (default 600), flight (default 120) and warm-up "
+        "(default 2700).")] = None,
     poses: Annotated[int | None, typer.Option(help="multi-position: number of poses.")] = None,
     samples_per_pose: Annotated[int | None, typer.Option(
         help="six/multi-position: samples held in each pose (the thesis used 4000).")] = None,
@@ -49,6 +51,13 @@ def simulate_cmd(
         show_default=False)] = None,
     ideal: Annotated[bool, typer.Option("--ideal", help="A sensor without offset, scale or "
                                         "cross-axis errors (noise stays).")] = False,
+    temp_from: Annotated[float, typer.Option(help="warm-up: starting temperature, °C.")] = 12.0,
+    temp_to: Annotated[float, typer.Option(help="warm-up: final temperature, °C.")] = 48.0,
+    run: Annotated[int, typer.Option(help="warm-up: another run of the same unit (same seed): "
+                                     "fresh noise, same errors and bias(T).")] = 0,
+    scale_tempco: Annotated[float, typer.Option(
+        help="warm-up: half-width of the scale factors' temperature coefficient, ppm/°C.")]
+    = 0.0,
     compression: Annotated[str, typer.Option(help="Chunk compression: lz4, zstd or none.")]
     = "lz4",
     ros_imu: RosImuFlag = False,
@@ -59,7 +68,7 @@ def simulate_cmd(
     DLPF, bias random walk, temperature drift, the Earth's rotation and local gravity. Truth
     (attitude, rates, the true errors and noise parameters) is stored in the session for tests
     and evaluation."""
-    from imucal.sim.simulator import SimSettings, simulate
+    from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
     if compression not in ("lz4", "zstd", "none"):
         raise ImucalError("--compression must be lz4, zstd or none")
@@ -68,6 +77,8 @@ def simulate_cmd(
         samples_per_pose=samples_per_pose, dlpf_cfg=dlpf, accel_range_g=accel_range,
         gyro_range_dps=gyro_range, latitude_deg=latitude, gaps=gaps, errors=not ideal,
         vibration_g=vibration_g, motor_hz=motor_hz,
+        warmup=WarmupSettings(start_c=temp_from, end_c=temp_to, run=run,
+                              scale_tempco_ppm_per_c=scale_tempco),
     )
     from imucal.io.output import atomic_output
 

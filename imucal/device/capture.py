@@ -280,3 +280,85 @@ def _wait_still(source, rec: Recorder, timeout: float, stop) -> bool:
             return True
         _collect(source, rec, max(1, rec.window // 4), stop)
     return rec.is_still()
+
+
+@dataclass(frozen=True)
+class WarmupCaptureSettings:
+    """``capture --guided warm-up``: record still until the temperature has spanned
+    ``target_span_c`` or stalls (changed by less than ``stall_c_per_min`` over ``stall_s``)."""
+
+    target_span_c: float = 30.0
+    stall_c_per_min: float = 0.1
+    stall_s: float = 300.0
+    rate_window_s: float = 60.0
+
+
+DEFAULT_WARMUP_CAPTURE = WarmupCaptureSettings()
+
+
+class WarmupTracker:
+    """Temperature, its rise rate and the span gathered, from the capture statistics (each
+    update: the device time and the latest temperature)."""
+
+    def __init__(self, settings: WarmupCaptureSettings = DEFAULT_WARMUP_CAPTURE):
+        self.settings = settings
+        self.history: deque[tuple[float, float]] = deque()
+        self.t_min = self.t_max = None
+        self.rate_c_per_min = 0.0
+        self.reason = ""
+
+    @property
+    def span_c(self) -> float:
+        return 0.0 if self.t_min is None else self.t_max - self.t_min
+
+    def _at(self, t: float) -> float:
+        """Mean temperature over the 5 s up to device time t (the sensor's noise averaged)."""
+        v = [c for s, c in self.history if t - 5.0 <= s <= t]
+        return sum(v) / len(v) if v else self.history[0][1]
+
+    def update(self, stats: CaptureStats) -> bool:
+        """True when the warm-up capture should stop (``reason`` says why)."""
+        if stats.temperature_c is None:
+            return False
+        s, now = self.settings, stats.device_s
+        self.history.append((now, stats.temperature_c))
+        while self.history and now - self.history[0][0] > max(s.stall_s, s.rate_window_s) + 5:
+            self.history.popleft()
+        cur = self._at(now)
+        self.t_min = cur if self.t_min is None else min(self.t_min, cur)
+        self.t_max = cur if self.t_max is None else max(self.t_max, cur)
+        back = min(s.rate_window_s, now - self.history[0][0])
+        if back > 1.0:
+            self.rate_c_per_min = (cur - self._at(now - back)) / back * 60.0
+        if self.span_c >= s.target_span_c:
+            self.reason = f"temperature span {self.span_c:.1f} °C reached"
+            return True
+        if now - self.history[0][0] >= s.stall_s and \
+                abs(cur - self._at(now - s.stall_s)) < s.stall_c_per_min * s.stall_s / 60.0:
+            self.reason = (f"temperature stalled at {cur:.1f} °C after a span of "
+                           f"{self.span_c:.1f} °C")
+            return True
+        return False
+
+
+def warm_up(source, path: Path, settings: WarmupCaptureSettings = DEFAULT_WARMUP_CAPTURE,
+            duration: float | None = None, stop: Callable[[], bool] = lambda: False,
+            on_update: Callable[[CaptureStats, WarmupTracker], None] | None = None,
+            ros_imu: bool = False,
+            observer: Callable[[Chunk, CaptureStats], None] | None = None,
+            ) -> tuple[CaptureStats, WarmupTracker]:
+    """A still capture for ``imucal tempcal`` that stops when the temperature span reaches the
+    target or the temperature stalls (or at ``duration`` / ``stop()``)."""
+    tracker = WarmupTracker(settings)
+    state = {"done": False}
+
+    def update(stats: CaptureStats) -> None:
+        state["done"] = state["done"] or tracker.update(stats)
+        if on_update is not None:
+            on_update(stats, tracker)
+
+    stats = record(source, path, duration, lambda: state["done"] or stop(), on_update=update,
+                   ros_imu=ros_imu, observer=observer)
+    if state["done"]:
+        stats.ended_by = tracker.reason
+    return stats, tracker

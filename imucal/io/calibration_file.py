@@ -1,9 +1,13 @@
-"""The calibration file (docs/conventions.md §3): read, write and apply.
+"""The calibration file (docs/conventions.md §3.3): read, write and apply.
 
-    corrected = matrix @ (measured − bias)
+    corrected = matrix @ (measured − bias − (p(T) − p(T_ref)))
 
 for the accelerometer (m/s²) and the gyro (rad/s), ``measured`` being the SI reading at the
-nominal sensitivity. Extra keys (uncertainties, decomposition, intervals) are kept but optional.
+nominal sensitivity, T the sample's temperature and p the optional temperature model
+(``imucal tempcal``; T and T_ref clamped to its valid range, docs/temperature-calibration.md).
+Format /2 adds the temperature model and ``reference_temperature_c``; /1 files (no temperature
+model) are still read. Extra keys (uncertainties, decomposition, intervals) are kept but
+optional.
 """
 
 from __future__ import annotations
@@ -17,11 +21,16 @@ from typing import Any
 import numpy as np
 
 from imucal import __version__, mpu6050
+from imucal.algo.temperature_model import MAX_ORDER, PolynomialModel
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
-FORMAT = "imucal-calibration/1"
+FORMAT = "imucal-calibration/2"
+READABLE_FORMATS = ("imucal-calibration/1", FORMAT)
 MODEL = "corrected = matrix @ (measured - bias)"
+TEMPERATURE_MODEL = ("corrected = matrix @ (measured - bias - (p(clamp(T)) - "
+                     "p(clamp(reference_temperature_c))))")
+POLYNOMIAL = "p[axis](T) = sum_k coefficients[axis][k] * (T - center_c)**k"
 ANGLE_NAMES = ("alpha_yz", "alpha_zy", "alpha_zx")
 """The accelerometer's non-orthogonality angles, in the order of ``accel_angles_rad``."""
 
@@ -67,6 +76,33 @@ class CalibrationDetails:
 
 
 @dataclass(frozen=True)
+class TemperatureCorrection:
+    """The temperature model of a calibration file: bias(T) per axis for both sensors, valid
+    over one temperature range, relative to the temperature the static part holds at."""
+
+    accel: PolynomialModel
+    gyro: PolynomialModel
+    reference_temperature_c: float
+
+    @property
+    def valid_range_c(self) -> tuple[float, float]:
+        return self.accel.t_min_c, self.accel.t_max_c
+
+    def accel_change(self, temp_c: np.ndarray) -> np.ndarray:
+        return self.accel.change(temp_c, self.reference_temperature_c)
+
+    def gyro_change(self, temp_c: np.ndarray) -> np.ndarray:
+        return self.gyro.change(temp_c, self.reference_temperature_c)
+
+    def to_json(self, **extra) -> dict:
+        lo, hi = self.valid_range_c
+        return {"model": TEMPERATURE_MODEL, "polynomial": POLYNOMIAL,
+                "center_c": self.accel.center_c, "valid_range_c": [lo, hi],
+                "accel": {"coefficients": self.accel.coefficients.tolist()},
+                "gyro": {"coefficients": self.gyro.coefficients.tolist()}, **extra}
+
+
+@dataclass(frozen=True)
 class Calibration:
     """The calibration model (SI units) and, when it was made here, its details."""
 
@@ -77,11 +113,18 @@ class Calibration:
     gravity: float
     """Local gravity the accelerometer was calibrated to, m/s²."""
     details: CalibrationDetails | None = None
+    temperature: TemperatureCorrection | None = None
+    reference_temperature_c: float | None = None
+    """The temperature the static part was made at (the temperature model's T_ref)."""
 
-    def apply_accel(self, a: np.ndarray) -> np.ndarray:
+    def apply_accel(self, a: np.ndarray, temp_c: np.ndarray | None = None) -> np.ndarray:
+        if self.temperature is not None and temp_c is not None:
+            a = a - self.temperature.accel_change(temp_c)
         return (a - self.accel_bias) @ self.accel_matrix.T
 
-    def apply_gyro(self, w: np.ndarray) -> np.ndarray:
+    def apply_gyro(self, w: np.ndarray, temp_c: np.ndarray | None = None) -> np.ndarray:
+        if self.temperature is not None and temp_c is not None:
+            w = w - self.temperature.gyro_change(temp_c)
         return (w - self.gyro_bias) @ self.gyro_matrix.T
 
 
@@ -94,6 +137,10 @@ def to_json(cal: Calibration) -> dict[str, Any]:
     the calibration has its details."""
     gyro_scale = np.linalg.norm(np.linalg.inv(cal.gyro_matrix), axis=1)
     obj: dict[str, Any] = {"format": FORMAT, "model": MODEL, "gravity": cal.gravity}
+    if cal.reference_temperature_c is not None:
+        obj["reference_temperature_c"] = cal.reference_temperature_c
+    if cal.temperature is not None:
+        obj["temperature_model"] = cal.temperature.to_json()
     d = cal.details
     if d is None:
         obj["accel"] = {"bias": _list(cal.accel_bias), "matrix": _list(cal.accel_matrix)}
@@ -158,8 +205,9 @@ def _vec(d: dict, key: str, where: str, shape) -> np.ndarray:
     return v
 
 
-def read_calibration(path: str | Path) -> Calibration:
-    """Load and validate a calibration file (the model; the extra keys are not read back)."""
+def read_calibration_json(path: str | Path) -> dict[str, Any]:
+    """The calibration file's JSON object as it is (all keys), checked to be one (format /1 or
+    /2; :func:`from_json` validates the model)."""
     path = Path(path)
     if not path.exists():
         raise ImucalError(f"{path}: no such calibration file")
@@ -167,14 +215,67 @@ def read_calibration(path: str | Path) -> Calibration:
         d = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ImucalError(f"{path.name}: not valid JSON ({exc.args[0] if exc.args else exc})") from None
-    return from_json(d, path.name)
+    _check_format(d, path.name)
+    return d
+
+
+def read_calibration(path: str | Path) -> Calibration:
+    """Load and validate a calibration file (the model; the extra keys are not read back)."""
+    return from_json(read_calibration_json(path), Path(path).name)
+
+
+def _check_format(d: Any, where: str) -> None:
+    if not isinstance(d, dict) or d.get("format") not in READABLE_FORMATS:
+        raise ImucalError(f"{where}: not an imucal calibration file (\"format\" must be "
+                          f"\"{FORMAT}\" or \"{READABLE_FORMATS[0]}\"); make one with "
+                          "`imucal calibrate SESSION -o cal.json`")
+
+
+def reference_temperature(d: dict) -> float | None:
+    """The temperature a calibration file's static part was made at: ``reference_temperature_c``
+    (format /2), else the mean of its ``temperature_c`` statistics (format /1)."""
+    v = d.get("reference_temperature_c")
+    if v is None and isinstance(d.get("temperature_c"), dict):
+        v = d["temperature_c"].get("mean")
+    try:
+        v = None if v is None else float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if v is not None and np.isfinite(v) else None
+
+
+def _temperature_model(d: dict, where: str, ref: float | None) -> TemperatureCorrection | None:
+    tm = d.get("temperature_model")
+    if tm is None:
+        return None
+    w = f"{where} temperature_model"
+    if not isinstance(tm, dict):
+        raise ImucalError(f"{w}: must be an object")
+    rng = _vec(tm, "valid_range_c", w, (2,))
+    if not rng[1] > rng[0]:
+        raise ImucalError(f"{w}: \"valid_range_c\" must be [low, high] with low < high")
+    center = _vec(tm, "center_c", w, ())
+    if ref is None:
+        raise ImucalError(f"{where}: the temperature model needs \"reference_temperature_c\"")
+    models = {}
+    for k in ("accel", "gyro"):
+        if not isinstance(tm.get(k), dict):
+            raise ImucalError(f"{w}: missing the \"{k}\" object")
+        try:
+            c = np.asarray(tm[k].get("coefficients"), dtype=float)
+        except (TypeError, ValueError):
+            raise ImucalError(f"{w} {k}: \"coefficients\" is not numeric") from None
+        if c.ndim != 2 or c.shape[0] != 3 or not 1 <= c.shape[1] <= MAX_ORDER + 1 \
+                or not np.all(np.isfinite(c)):
+            raise ImucalError(f"{w} {k}: \"coefficients\" must be 3 rows of 1 to "
+                              f"{MAX_ORDER + 1} finite numbers")
+        models[k] = PolynomialModel(float(center), c, float(rng[0]), float(rng[1]))
+    return TemperatureCorrection(models["accel"], models["gyro"], ref)
 
 
 def from_json(d: Any, where: str = "calibration") -> Calibration:
     """The calibration in a calibration file object, validated (``where`` names it in errors)."""
-    if not isinstance(d, dict) or d.get("format") != FORMAT:
-        raise ImucalError(f"{where}: not an imucal calibration file (\"format\" must be "
-                          f"\"{FORMAT}\"); make one with `imucal calibrate SESSION -o cal.json`")
+    _check_format(d, where)
     for k in ("accel", "gyro"):
         if not isinstance(d.get(k), dict):
             raise ImucalError(f"{where}: missing the \"{k}\" object")
@@ -188,6 +289,8 @@ def from_json(d: Any, where: str = "calibration") -> Calibration:
         gyro_bias=_vec(d["gyro"], "bias", f"{where} gyro", (3,)),
         gyro_matrix=_vec(d["gyro"], "matrix", f"{where} gyro", (3, 3)),
         gravity=gravity,
+        temperature=_temperature_model(d, where, reference_temperature(d)),
+        reference_temperature_c=reference_temperature(d),
     )
     for name, m in (("accel", cal.accel_matrix), ("gyro", cal.gyro_matrix)):
         if abs(np.linalg.det(m)) < 1e-6:
@@ -202,7 +305,36 @@ def write_calibration(path: str | Path, cal: Calibration | dict[str, Any]) -> No
     Path(path).write_text(json.dumps(obj, indent=2) + "\n")
 
 
+def temperature_warning(data: ImuData, cal: Calibration) -> str | None:
+    """Why the temperature model cannot be applied as made for these samples, or None."""
+    tc = cal.temperature
+    if tc is None:
+        return None
+    if data.temp is None or not np.any(np.isfinite(data.temp)):
+        return (f"{data.name or 'the input'} has no temperature channel: the calibration's "
+                "temperature model is not applied (static part only)")
+    lo, hi = tc.valid_range_c
+    t = data.temp[np.isfinite(data.temp)]
+    out = np.count_nonzero((t < lo) | (t > hi))
+    if out:
+        return (f"{out / t.size:.0%} of the samples ({float(t.min()):.1f} … {float(t.max()):.1f} "
+                f"°C) are outside the temperature model's valid range {lo:.1f} … {hi:.1f} °C: "
+                "corrected at the nearest end of the range; record a wider warm-up "
+                "(`imucal tempcal`) to cover them")
+    return None
+
+
 def apply_calibration(data: ImuData, cal: Calibration) -> ImuData:
-    """A copy of ``data`` with the calibration applied to both sensors."""
-    return replace(data, accel=cal.apply_accel(data.accel), gyro=cal.apply_gyro(data.gyro),
-                   notes=[*data.notes, "calibration applied"])
+    """A copy of ``data`` with the calibration applied to both sensors, the temperature model
+    (when the file has one) per sample from the sample's temperature."""
+    notes = [*data.notes, "calibration applied"]
+    temp = data.temp if cal.temperature is not None else None
+    if temp is not None and not np.any(np.isfinite(temp)):
+        temp = None
+    if cal.temperature is not None:
+        w = temperature_warning(data, cal)
+        notes.append(w if w else "temperature model applied per sample")
+    if temp is not None and not np.all(np.isfinite(temp)):
+        temp = np.where(np.isfinite(temp), temp, cal.temperature.reference_temperature_c)
+    return replace(data, accel=cal.apply_accel(data.accel, temp),
+                   gyro=cal.apply_gyro(data.gyro, temp), notes=notes)

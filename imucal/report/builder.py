@@ -139,6 +139,49 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
         d.text("warning: " + w, "note")
 
 
+def tempcal_section(report: Report, result, prefix: str = "") -> None:
+    """The temperature model (imucal.analysis.tempcal): bias against temperature with the fit,
+    the residual after the correction, and the table of orders, residuals and spreads."""
+    s = report.add(Section(f"{prefix}tempcal", "Temperature calibration"))
+    lo, hi = result.valid_range_c
+    s.text(f"Still recording through {result.span_c:.1f} °C ({lo:.2f} … {hi:.2f} °C, the valid "
+           f"range; {result.rise_rate_c_per_min:+.2f} °C/min on average), "
+           f"{result.gyro.bins.temp_c.size} bins of {result.settings.bin_width_c:g} °C. "
+           f"Changes are relative to {result.reference_temperature_c:.2f} °C"
+           + (", the temperature of the static calibration." if result.static is not None
+              else "."))
+    cur = result.curves()
+    svgs = []
+    for name in ("gyro", "accel"):
+        c = cur[name]
+        _, scale, label = _UNITS[name]
+        svgs.append(plots.temperature_model(c["bin_temp_c"], c["bin_change"], c["grid_temp_c"],
+                                            c["fit_change"], c["residual"], c["rejected"],
+                                            label, scale, f"{name}: bias against temperature, "
+                                            "fitted polynomial, and residual after correction"))
+    s.plots(svgs)
+    sp = result.spread()
+    rows = []
+    for name, fit in (("gyro", result.gyro), ("accel", result.accel)):
+        _, scale, label = _UNITS[name]
+        for i, ax in enumerate("xyz"):
+            b, a = sp[name]["before"][i], sp[name]["after"][i]
+            rows.append([f"{name} {ax}", fit.orders[i], f"{fit.residual_rms[i] * scale:.4f}",
+                         f"{b * scale:.4f}", f"{a * scale:.4f}",
+                         f"{(1 - a / b) * 100:.1f} %" if b > 0 else "—"])
+    s.table(["axis", "order", "residual RMS", "spread before", "spread after", "reduction"],
+            rows)
+    s.text("Units: deg/s (gyro), mg (accelerometer). Spread: largest minus smallest bin value.",
+           "note")
+    if result.truth is not None:
+        g = max(result.truth["gyro"]) * 180 / math.pi
+        a = max(result.truth["accel"]) * 1e3 / G0
+        s.text(f"Against the simulator's truth: the fitted change is within {g:.4f} deg/s "
+               f"(gyro) and {a:.4f} mg (accelerometer) across the valid range.")
+    for w in result.warnings:
+        s.text("warning: " + w, "note")
+
+
 def attitude_section(report: Report, data, fused, q_true=None, rmse=None,
                      prefix: str = "", title: str = "Attitude") -> None:
     s = report.add(Section(f"{prefix}attitude", f"{title} ({fused.method})"))

@@ -159,3 +159,26 @@ def sweep_curve(values, scores, best, xlabel: str, ylabel: str, log_x: bool = Fa
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
     return to_svg(fig)
+
+
+def temperature_model(bin_t, bin_change, grid_t, fit_change, residual, rejected, unit: str,
+                      scale: float, title: str) -> str:
+    """Bias change against temperature (bins as dots, the fitted polynomial as a line; rejected
+    bins as crosses) above the residual after the correction."""
+    plt = _plt()
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6.2, 4.6), sharex=True,
+                                  gridspec_kw={"height_ratios": [2, 1]})
+    for c in range(bin_change.shape[1]):
+        ok = ~rejected[:, c]
+        ax.plot(bin_t[ok], bin_change[ok, c] * scale, ".", ms=3, color=COLORS[c],
+                label=f"{'xyz'[c]} bins")
+        if (~ok).any():
+            ax.plot(bin_t[~ok], bin_change[~ok, c] * scale, "x", ms=4, color=COLORS[c])
+        ax.plot(grid_t, fit_change[:, c] * scale, "-", lw=1.0, color=COLORS[c])
+        ax2.plot(bin_t[ok], residual[ok, c] * scale, ".-", ms=2, lw=0.6, color=COLORS[c])
+    ax.set_ylabel(f"bias change, {unit}")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8, ncol=3)
+    ax2.set_xlabel("temperature, °C")
+    ax2.set_ylabel(f"after correction, {unit}", fontsize=8)
+    return to_svg(fig)

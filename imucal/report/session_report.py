@@ -20,6 +20,8 @@ def add_sections(report: Report, c: ReportContent, prefix: str = "") -> None:
     builder.timeseries_section(report, c.raw, spans, prefix)
     if c.calibration is not None:
         builder.calibration_sections(report, c.calibration, prefix)
+    if c.tempcal is not None:
+        builder.tempcal_section(report, c.tempcal, prefix)
     if c.drift is not None:
         builder.drift_sections(report, c.drift, c.data, prefix)
     for i, (fused, rmse) in enumerate(c.fused):
@@ -65,6 +67,18 @@ def summary_rows(c: ReportContent, source: str = "") -> list[list]:
         for i, name in enumerate(("alpha_yz", "alpha_zy", "alpha_zx")):
             rows.append([source, "calibration", name, "", math.degrees(cal.accel_angles[i]), "deg"])
         rows.append([source, "calibration", "residual_rms_after", "", cal.residual_after, "m/s²"])
+    if c.tempcal is not None:
+        sp = c.tempcal.spread()
+        for sensor, fit, unit in (("accel", c.tempcal.accel, "m/s²"),
+                                  ("gyro", c.tempcal.gyro, "rad/s")):
+            for i, ax in enumerate("xyz"):
+                rows.append([source, "tempcal", f"{sensor}_order", ax, fit.orders[i], ""])
+                rows.append([source, "tempcal", f"{sensor}_residual_rms", ax,
+                             fit.residual_rms[i], unit])
+                rows.append([source, "tempcal", f"{sensor}_spread_before", ax,
+                             sp[sensor]["before"][i], unit])
+                rows.append([source, "tempcal", f"{sensor}_spread_after", ax,
+                             sp[sensor]["after"][i], unit])
     if c.drift is not None:
         for sensor, units in (("accel", ("m/s²/√Hz", "m/s³/√Hz", "m/s²")),
                               ("gyro", ("rad/s/√Hz", "rad/s²/√Hz", "rad/s"))):

@@ -35,7 +35,8 @@ from imucal.sim.sensor_model import (
     white_sigma,
 )
 
-SCENARIOS = ("static", "six-position", "multi-position", "flight", "drone", "preflight")
+SCENARIOS = ("static", "six-position", "multi-position", "flight", "drone", "preflight",
+             "warm-up")
 INTERNAL_RATE_HZ = 1000.0
 BLOCK = 8192
 """Internal samples generated per block (fixed, so results do not depend on how they are read)."""
@@ -48,10 +49,36 @@ _DEFAULTS = {
     "flight": (200.0, 120.0, 8, 500),  # manoeuvres of 8 s with 4 s hovers between them
     "drone": (200.0, 180.0, 16, 500),  # rotor vibration, coordinated turns, turning hovers
     "preflight": (200.0, 120.0, 16, 500),  # standing on the ground, motors idling
+    "warm-up": (100.0, 2700.0, 2, 250),  # 45 minutes still while the sensor warms 12 → 48 °C
 }
 
 _DEFAULT_WARMUP_C = {"static": 0.0, "drone": 6.0, "preflight": 6.0}
 """Self-heating after power-up, °C, where it is not 1.5 (motors and ESCs warm a drone's IMU)."""
+
+
+@dataclass(frozen=True)
+class WarmupSettings:
+    """The warm-up scenario: a still sensor whose temperature rises from ``start_c`` to
+    ``end_c`` along a normalised exponential (self-heating or a heated board), with a cubic
+    bias(T) on all six axes (docs/temperature-calibration.md)."""
+
+    start_c: float = 12.0
+    end_c: float = 48.0
+    tau_s: float | None = None
+    """Time constant of the rise, s (default: a third of the duration)."""
+    accel_nonlinear_mg: float = 5.0
+    """Half-width of the quadratic and of the cubic part of the accelerometer bias over
+    ±25 °C from temp_ref_c, mg (the linear part is the unit's drawn tempco)."""
+    gyro_nonlinear_dps: float = 1.0
+    """The same for the gyro, deg/s."""
+    scale_tempco_ppm_per_c: float = 0.0
+    """Half-width of a temperature coefficient of the scale factors (0: scale fixed)."""
+    run: int = 0
+    """Noise realisation: another run of the same unit (same seed) gets fresh noise and bias
+    random walk but the same errors and temperature dependence (a held-out warm-up)."""
+
+
+DEFAULT_WARMUP = WarmupSettings()
 
 
 @dataclass(frozen=True)
@@ -95,6 +122,8 @@ class SimSettings:
     motor_hz: float | None = None
     """drone, preflight: rotor vibration frequency at full throttle, Hz (default drawn within
     80–250 Hz); idling on the ground, 40 % of it."""
+    warmup: WarmupSettings = DEFAULT_WARMUP
+    """warm-up: the temperature profile and bias(T) (other scenarios ignore it)."""
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS:
@@ -124,6 +153,11 @@ class SimSettings:
             raise ImucalError("--vibration-g must be within 0..16 g")
         if self.motor_hz is not None and not 10.0 <= self.motor_hz <= 480.0:
             raise ImucalError("--motor-hz must be within 10..480 Hz (the internal clock is 1 kHz)")
+        w = self.warmup
+        if self.scenario == "warm-up" and (w.end_c == w.start_c or w.run < 0 or (
+                w.tau_s is not None and not w.tau_s > 0)):
+            raise ImucalError("warm-up: the start and end temperatures must differ, the time "
+                              "constant be positive and the run number not negative")
 
 
 DEFAULT_SIM = SimSettings()
@@ -172,6 +206,9 @@ class Simulation:
         self.true_rate = self.internal_rate / self.step
         self.n_out = int(math.floor(self.trajectory.duration * self.true_rate))
         self.keep = self._gap_mask()
+        self.temp_poly = self._temperature_dependence() if s.scenario == "warm-up" else None
+        if s.scenario == "warm-up" and s.warmup.run:
+            self.rng = np.random.default_rng([s.seed, s.warmup.run])
         acc_bw, _, gyr_bw, _, _ = mpu6050.DLPF_TABLE[s.dlpf_cfg]
         nyq = 0.5 * INTERNAL_RATE_HZ
         self.sos_a = signal.butter(2, min(acc_bw, 0.9 * nyq) / nyq, output="sos")
@@ -195,7 +232,7 @@ class Simulation:
         _, default_duration, _, _ = _DEFAULTS[s.scenario]
         spp = s.samples_per_pose or 4000
         hold_s = spp / s.rate_hz + 0.4  # margins trimmed from the annotation below
-        if s.scenario == "static":
+        if s.scenario in ("static", "warm-up"):
             up = np.array([0.0, 0.0, 1.0]) + rng.normal(0, 0.01, 3)
             q0 = tj.q_up(up, rng.uniform(-np.pi, np.pi))
             dur = s.duration_s or default_duration
@@ -297,6 +334,21 @@ class Simulation:
             vib_accel_amp=acc_amp, vib_gyro_amp=gyr_amp, vib_phase=phase, t_arm=t_arm,
             t_takeoff=t_takeoff, duration=dur, gravity=self.gravity,
             poses=[] if flying else [tj.PoseSpan(0.0, dur, "still", np.array([0.0, 0.0, 1.0]))])
+    def _temperature_dependence(self) -> dict:
+        """warm-up: quadratic and cubic bias terms (in powers of T − temp_ref_c) and scale
+        tempcos, drawn from their own stream so the unit's other errors stay as for any other
+        scenario with this seed."""
+        w, e = self.settings.warmup, self.errors
+        rng = np.random.default_rng([self.settings.seed, 15])
+        a_nl = w.accel_nonlinear_mg * 1e-3 * mpu6050.G0
+        g_nl = math.radians(w.gyro_nonlinear_dps)
+        accel = np.stack([e.accel_bias, e.accel_tempco, rng.uniform(-1, 1, 3) * a_nl / 25.0 ** 2,
+                          rng.uniform(-1, 1, 3) * a_nl / 25.0 ** 3], axis=1)
+        gyro = np.stack([e.gyro_bias, e.gyro_tempco, rng.uniform(-1, 1, 3) * g_nl / 25.0 ** 2,
+                         rng.uniform(-1, 1, 3) * g_nl / 25.0 ** 3], axis=1)
+        ks = w.scale_tempco_ppm_per_c * 1e-6
+        return {"accel": accel, "gyro": gyro, "accel_scale_tempco": rng.uniform(-1, 1, 3) * ks,
+                "gyro_scale_tempco": rng.uniform(-1, 1, 3) * ks}
 
     def _gap_mask(self) -> np.ndarray | None:
         if self.settings.gaps <= 0 or self.n_out < 200:
@@ -338,6 +390,19 @@ class Simulation:
                       "also senses the Earth's rotation earth_rate_enu",
         }
         d.update(self.errors.to_dict())
+        if self.temp_poly is not None:
+            w = s.warmup
+            d["temperature_model"] = {
+                "model": "bias(T) = sum_k coefficients[axis][k] * (T - reference_c)**k; "
+                         "scale(T) = scale * (1 + scale_tempco_per_c * (T - reference_c))",
+                "reference_c": s.temp_ref_c,
+                "accel": self.temp_poly["accel"].tolist(),
+                "gyro": self.temp_poly["gyro"].tolist(),
+                "accel_scale_tempco_per_c": self.temp_poly["accel_scale_tempco"].tolist(),
+                "gyro_scale_tempco_per_c": self.temp_poly["gyro_scale_tempco"].tolist(),
+                "profile": {"start_c": w.start_c, "end_c": w.end_c, "tau_s": self._tau_s(),
+                            "run": w.run},
+            }
         return d
 
     def effective_noise(self) -> dict:
@@ -366,8 +431,15 @@ class Simulation:
         """The session's start time (settings.start_time), ns since the Unix epoch."""
         return int(datetime.fromisoformat(self.settings.start_time).timestamp() * 1e9)
 
+    def _tau_s(self) -> float:
+        return self.settings.warmup.tau_s or self.trajectory.duration / 3.0
+
     def temperature(self, t: np.ndarray) -> np.ndarray:
         s = self.settings
+        if s.scenario == "warm-up":
+            w, tau = s.warmup, self._tau_s()
+            rise = (1.0 - np.exp(-t / tau)) / (1.0 - math.exp(-self.trajectory.duration / tau))
+            return w.start_c + (w.end_c - w.start_c) * rise
         return s.temp_c + s.warmup_c * (1.0 - np.exp(-t / s.warmup_tau_s))
 
     def blocks(self) -> Iterator[SimBlock]:
@@ -400,8 +472,13 @@ class Simulation:
             ba = rw_a + np.cumsum(steps_a, axis=0)
             bg = rw_g + np.cumsum(steps_g, axis=0)
             rw_a, rw_g = ba[-1], bg[-1]
-            acc = f @ e.accel_T.T + e.accel_bias + e.accel_tempco * dtemp + ba
-            gyr = w @ e.gyro_T.T + e.gyro_bias + e.gyro_tempco * dtemp + bg
+            if self.temp_poly is None:
+                acc = f @ e.accel_T.T + e.accel_bias + e.accel_tempco * dtemp + ba
+                gyr = w @ e.gyro_T.T + e.gyro_bias + e.gyro_tempco * dtemp + bg
+            else:
+                acc, gyr = self._warmup_sensor(f, w, dtemp)
+                acc += ba
+                gyr += bg
             acc += rng.standard_normal(acc.shape) * sig_a
             gyr += rng.standard_normal(gyr.shape) * sig_g
             if zi_a is None:
@@ -434,6 +511,14 @@ class Simulation:
                 omega=m.omega[pick],
                 t=ts,
             )
+
+    def _warmup_sensor(self, f: np.ndarray, w: np.ndarray, dtemp: np.ndarray):
+        """warm-up: the sensed values with the cubic bias(T) and the scale tempco."""
+        e, tp = self.errors, self.temp_poly
+        powers = dtemp ** np.arange(4)  # N×4: 1, dT, dT², dT³
+        acc = (f @ e.accel_T.T) * (1.0 + tp["accel_scale_tempco"] * dtemp) + powers @ tp["accel"].T
+        gyr = (w @ e.gyro_T.T) * (1.0 + tp["gyro_scale_tempco"] * dtemp) + powers @ tp["gyro"].T
+        return acc, gyr
 
     def write(self, path: str | Path, compression: str | None = None, progress=None,
               ros_imu: bool = False) -> int:

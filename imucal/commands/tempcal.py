@@ -1,0 +1,182 @@
+"""`imucal tempcal`: bias against temperature from a still warm-up, into the calibration file and
+ArduPilot / PX4 parameter files."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from imucal.commands.common import (
+    AccelRange,
+    AccelUnit,
+    GyroRange,
+    GyroUnit,
+    ImuInstance,
+    InputPath,
+    JsonFlag,
+    LogTopic,
+    console,
+    load_input,
+    print_json,
+    warn,
+)
+from imucal.errors import ImucalError
+
+G0 = 9.80665
+
+
+def tempcal_cmd(
+    session: InputPath,
+    output: Annotated[Path | None, typer.Option(
+        "-o", "--output", help="Write the calibration file (JSON, format imucal-calibration/2) "
+        "with the temperature model.", show_default=False)] = None,
+    order: Annotated[int | None, typer.Option(
+        help="Polynomial order 1..5 for every axis (default: chosen by the data; at most 3 "
+        "with --ardupilot/--px4).", show_default=False)] = None,
+    calibration: Annotated[Path | None, typer.Option(
+        "--calibration", help="A multi-position calibration (`imucal calibrate -o`) to extend: "
+        "the file written holds it plus the temperature model relative to the temperature it "
+        "was made at.", show_default=False)] = None,
+    ardupilot: Annotated[Path | None, typer.Option(
+        help="Also write ArduPilot parameters (INS_TCALn_*, .parm).", show_default=False)] = None,
+    ardupilot_imu: Annotated[int, typer.Option(help="ArduPilot IMU number (INS_TCALn), 1..3.")]
+    = 1,
+    px4: Annotated[Path | None, typer.Option(
+        help="Also write PX4 thermal calibration parameters (TC_A0_*, TC_G0_*; QGC .params).",
+        show_default=False)] = None,
+    px4_instance: Annotated[int, typer.Option(help="PX4 sensor instance (TC_A<n>), 0..3.")] = 0,
+    px4_accel_id: Annotated[int | None, typer.Option(
+        help="PX4 accelerometer device ID for TC_A0_ID (default: from a PX4 log's "
+        "sensor_accel device_id).",
+        show_default=False)] = None,
+    px4_gyro_id: Annotated[int | None, typer.Option(
+        help="PX4 gyro device ID for TC_G0_ID (default: from a PX4 log, the CAL_GYROn_ID "
+        "beside the accelerometer's CAL_ACCn_ID).",
+        show_default=False)] = None,
+    reference_temperature: Annotated[float | None, typer.Option(
+        help="Without --calibration: the temperature the correction is relative to, °C "
+        "(default: the middle of the range).", show_default=False)] = None,
+    bin_width: Annotated[float, typer.Option(help="Temperature bin width, °C.")] = 0.5,
+    min_span: Annotated[float, typer.Option(help="Smallest temperature span accepted, °C.")]
+    = 10.0,
+    json_out: JsonFlag = False,
+    accel_unit: AccelUnit = "mps2",
+    gyro_unit: GyroUnit = "rads",
+    accel_range: AccelRange = 2,
+    gyro_range: GyroRange = 250,
+    imu: ImuInstance = None,
+    topic: LogTopic = None,
+) -> None:
+    """Fit the gyro and accelerometer bias against temperature from a still recording through
+    a temperature change (a cold start warming up, self-heating, or a heated board).
+
+    Samples are binned by temperature (a slow warm-up is not weighted by time), each bin's
+    robust mean is fitted with a polynomial per axis (outlier bins rejected; order chosen by
+    leave-one-out error unless --order), with its residual and valid range. Every command
+    that takes --calibration then corrects each sample from its temperature. Flight logs with
+    temperature (PX4 sensor_accel, ArduPilot IMU.T) are valid inputs."""
+    from imucal.analysis.tempcal import (
+        EXPORT_MAX_ORDER,
+        TempcalSettings,
+        check_export_order,
+        px4_device_ids,
+        tempcal,
+    )
+    from imucal.io.calibration_file import (
+        read_calibration,
+        read_calibration_json,
+        write_calibration,
+    )
+
+    exporting = ardupilot is not None or px4 is not None
+    if exporting and order is not None and order > EXPORT_MAX_ORDER:
+        raise ImucalError(f"ArduPilot and PX4 take a cubic at most: give --order "
+                          f"{EXPORT_MAX_ORDER} or less with --ardupilot/--px4")
+    if ardupilot_imu not in (1, 2, 3):
+        raise ImucalError("--ardupilot-imu must be 1, 2 or 3")
+    if not 0 <= px4_instance <= 3:
+        raise ImucalError("--px4-instance must be 0..3")
+    from imucal.io.output import atomic_output, check_outputs
+
+    # -o may name the --calibration file it extends (read first, replaced atomically)
+    check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4}, [session])
+    settings = TempcalSettings(order=order, max_order=EXPORT_MAX_ORDER if exporting else 5,
+                               bin_width_c=bin_width, min_span_c=min_span,
+                               reference_temperature_c=reference_temperature)
+    static = static_json = None
+    if calibration is not None:
+        static, static_json = read_calibration(calibration), read_calibration_json(calibration)
+        if reference_temperature is not None:
+            raise ImucalError("--reference-temperature is the input calibration's temperature "
+                              "with --calibration; drop one")
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, imu=imu,
+                      topic=topic)
+    result = tempcal(data, settings, static, static_json)
+    log_accel_id, log_gyro_id = px4_device_ids(data)
+    px4_accel_id = log_accel_id if px4_accel_id is None else px4_accel_id
+    px4_gyro_id = log_gyro_id if px4_gyro_id is None else px4_gyro_id
+    if static_json is not None and "temperature_model" in static_json:
+        result.warnings.append(f"{calibration.name} already had a temperature model: replaced")
+    obj = result.to_json()
+    if exporting:
+        check_export_order(result.accel.orders + result.gyro.orders)
+    if output is not None:
+        with atomic_output(output) as tmp:
+            write_calibration(tmp, obj)
+    if ardupilot is not None:
+        from imucal.io.ardupilot_params import write_ardupilot_params
+
+        with atomic_output(ardupilot) as tmp:
+            write_ardupilot_params(tmp, result.correction, ardupilot_imu, with_caltemp=static is not None,
+                                   source=result.source)
+    if px4 is not None:
+        from imucal.io.px4_params import write_px4_params
+
+        with atomic_output(px4) as tmp:
+            write_px4_params(tmp, result.correction, px4_instance, px4_accel_id, px4_gyro_id,
+                             source=result.source)
+    for w in result.warnings:
+        warn(w)
+    if json_out:
+        if result.truth is not None:
+            obj["truth_max_error"] = result.truth
+        print_json(obj)
+        return
+    _print(result)
+    written = [str(p) for p in (output, ardupilot, px4) if p is not None]
+    if written:
+        console.print(f"[green]wrote[/] {', '.join(written)}")
+
+
+def _print(r) -> None:
+    lo, hi = r.valid_range_c
+    console.print(f"{r.source}: {r.span_c:.1f} °C span ({lo:.2f} … {hi:.2f} °C valid), "
+                  f"{r.rise_rate_c_per_min:+.2f} °C/min on average, {r.samples_used:,} still "
+                  f"samples in {r.gyro.bins.temp_c.size} bins of {r.settings.bin_width_c:g} °C; "
+                  f"correction relative to {r.reference_temperature_c:.2f} °C"
+                  + (" (the input calibration's temperature)" if r.static is not None else ""))
+    sp = r.spread()
+    t = Table(title="bias against temperature", title_justify="left")
+    for c in ("", "order", "residual RMS", "spread before", "spread after", "reduction"):
+        t.add_column(c, justify="right" if c else "left")
+    for name, fit, scale, unit in (("gyro", r.gyro, 180 / math.pi, "deg/s"),
+                                   ("accel", r.accel, 1e3 / G0, "mg")):
+        for i, ax in enumerate("xyz"):
+            b, a = sp[name]["before"][i], sp[name]["after"][i]
+            t.add_row(f"{name} {ax}", str(fit.orders[i]),
+                      f"{fit.residual_rms[i] * scale:.4f} {unit}", f"{b * scale:.4f} {unit}",
+                      f"{a * scale:.4f} {unit}", f"{(1 - a / b) * 100 if b > 0 else 0:.1f} %")
+    console.print(t)
+    if r.truth is not None:
+        g = max(r.truth["gyro"]) * 180 / math.pi
+        a = max(r.truth["accel"]) * 1e3 / G0
+        console.print(f"  against the simulator's truth: largest error of the fitted change "
+                      f"{g:.4f} deg/s (gyro), {a:.4f} mg (accel)")
+
+
+def register(app) -> None:
+    app.command("tempcal")(tempcal_cmd)
