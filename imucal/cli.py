@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 import sys
 
@@ -58,6 +59,40 @@ def _register() -> None:
 
 
 _register()
+
+
+def _paragraphs(text: str) -> str:
+    """Help text with each paragraph on one line: docstrings are wrapped at the source's width,
+    and a help screen that kept those breaks would cut sentences in the middle."""
+    return "\n\n".join(" ".join(p.split()) for p in inspect.cleandoc(text).split("\n\n"))
+
+
+def _unwrap_help() -> None:
+    for info in app.registered_commands:
+        text = info.help or (info.callback.__doc__ if info.callback else None)
+        if text:
+            info.help = _paragraphs(text)
+
+
+def _flags_without_a_value() -> None:
+    """Recent Typer prints every option's type in help, flags included (``--json <bool>``), as
+    if a flag took a value: print flags bare, as click does. (Older Typer has no such column.)"""
+    option = getattr(getattr(typer, "core", None), "TyperOption", None)
+    show = getattr(option, "display_type_rich", None)
+    if option is None or show is None or getattr(show, "imucal_flags", False):
+        return
+
+    def display_type_rich(self, ctx):  # type: ignore[no-untyped-def]
+        if getattr(self, "is_flag", False) and not getattr(self, "count", False):
+            return None
+        return show(self, ctx)
+
+    display_type_rich.imucal_flags = True  # type: ignore[attr-defined]
+    option.display_type_rich = display_type_rich
+
+
+_unwrap_help()
+_flags_without_a_value()
 
 
 def _one_line(text: str) -> str:

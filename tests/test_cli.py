@@ -113,3 +113,20 @@ def test_csv_unit_options_through_cli(tmp_path):
     assert d.accel[0, 2] == pytest.approx(9.80665, rel=1e-8)  # 9 digits in the CSV
     assert np.degrees(d.gyro[0, 0]) == pytest.approx(1.0, rel=1e-8)
     assert "temp" not in out.read_text().splitlines()[0]
+
+
+def test_help_reads_as_a_person_sees_it():
+    """Flags are shown as flags (no `<bool>`), choices are listed, and no command's help keeps
+    the source's line breaks inside a paragraph (which cut sentences in the middle)."""
+    from imucal.cli import app
+
+    top = run_cli("--help").stdout
+    assert "<bool>" not in top and "--version" in top
+    cal = run_cli("calibrate", "--help").stdout
+    assert "<bool>" not in cal and "--json" in cal and "--no-annotations" in cal
+    assert "<auto|six|multi>" in cal and "<mps2|g|counts>" in cal
+    fuse = run_cli("fuse", "--help").stdout
+    assert "<gyro|accel|" in fuse  # the method choices (folded at the terminal's width)
+    for info in app.registered_commands:
+        for paragraph in (info.help or "").split("\n\n"):
+            assert "\n" not in paragraph, (info.name, paragraph)

@@ -9,10 +9,20 @@ window's clipped mean), or the window median.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
-BASIC_VALUES = ("mean", "median", "running")
+
+class Basic(str, Enum):
+    """The value clipping is centred on: the window mean, its median, or the running estimate."""
+
+    MEAN = "mean"
+    MEDIAN = "median"
+    RUNNING = "running"
+
+
+BASIC_VALUES = tuple(b.value for b in Basic)
 
 
 @dataclass(frozen=True)

@@ -17,89 +17,18 @@ from imucal.algo import gravity as grav
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
-from imucal.algo.clipped_stats import DEFAULT_CLIP, ClipSettings
 from imucal.algo.gyro_calibration import fit_gyro_rotations, gyro_bias
+from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION as DEFAULT_CALIBRATION
+from imucal.analysis.calibrate_settings import METHODS as METHODS
+from imucal.analysis.calibrate_settings import CalibrationSettings as CalibrationSettings
 from imucal.errors import ImucalError
 from imucal.io import calibration_file
 from imucal.io.calibration_file import Calibration, CalibrationDetails, StillIntervalRecord
 from imucal.io.imu_data import ImuData
 
-METHODS = ("auto", "six", "multi")
-USES = ("means", "samples")
-STARTS = ("auto", "six", "nominal")
-SELECTIONS = ("per-sample", "summed")
 MIN_ROTATIONS = 8
 """Moves between poses needed to fit the gyro's nine matrix entries (each gives two equations)."""
 DEFAULT_LATITUDE_FOR_GRAVITY = 45.0
-
-
-@dataclass(frozen=True)
-class CalibrationSettings:
-    """How to calibrate; validated on construction (ImucalError names the problem)."""
-
-    method: str = "auto"
-    """auto (multi when there are enough poses, else six), six or multi."""
-    use: str = "means"
-    """multi: fit pose means weighted by their sample counts ("means", unbiased and as precise)
-    or every still sample ("samples", the thesis' form, biased by the noise by ≈ σ²/g)."""
-    start: str = "auto"
-    """multi start values: auto (six-position result when all six orientations exist, else
-    nominal), six, nominal."""
-    gravity_mps2: float | None = None
-    """Local gravity; default: normal gravity at ``latitude_deg`` (or at 45°)."""
-    latitude_deg: float | None = None
-    """Sets normal gravity, and the Earth rate removed from the gyro bias."""
-    height_m: float = 0.0
-    """Height above the ellipsoid, with ``latitude_deg``."""
-    heading_deg: float | None = None
-    """Heading of the sensor x axis, clockwise from north: also removes the horizontal Earth
-    rate."""
-    window_s: float = 1.0
-    """Detector window (rounded to an odd number of samples, at least 11)."""
-    init_s: float = 10.0
-    """Initial still period that sets the detector threshold."""
-    threshold_m2_per_s4: float | None = None
-    """Absolute detector threshold, ‖var‖ in (m/s²)²; overrides init_s and the multipliers."""
-    multipliers: tuple[float, ...] = tuple(range(2, 11))
-    """Threshold multipliers of the initial period's variance norm to try (dimensionless)."""
-    min_still_s: float = 1.0
-    samples_per_pose: int | None = None
-    """Use only the first N samples of each still interval (imu_tk uses 100)."""
-    selection: str = "per-sample"
-    """How to pick the threshold multiplier: lowest residual per sample, or "summed" cost."""
-    min_poses: int = 12
-    max_angle_deg: float = 5.0
-    clip: ClipSettings = DEFAULT_CLIP
-    gyro_rotations: bool = True
-    use_annotations: bool = True
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
-        if self.use not in USES:
-            raise ImucalError("--use must be samples or means")
-        if self.start not in STARTS:
-            raise ImucalError("--start must be auto, six or nominal")
-        if self.selection not in SELECTIONS:
-            raise ImucalError("--selection must be per-sample or summed")
-        if self.gravity_mps2 is not None and not 9.7 < self.gravity_mps2 < 9.9:
-            raise ImucalError(f"--gravity {self.gravity_mps2} is not a value of g on Earth "
-                              "(9.78–9.84 m/s²); give it in m/s²")
-        if self.latitude_deg is not None and not -90 <= self.latitude_deg <= 90:
-            raise ImucalError("--latitude must be between -90 and 90 degrees")
-        for name, flag in (("window_s", "--window"), ("init_s", "--init"),
-                           ("min_still_s", "--min-still")):
-            if not getattr(self, name) > 0:
-                raise ImucalError(f"{flag} must be positive (seconds)")
-        if self.threshold_m2_per_s4 is not None and not self.threshold_m2_per_s4 > 0:
-            raise ImucalError("--threshold must be positive ((m/s²)²)")
-        if self.samples_per_pose is not None and self.samples_per_pose < 2:
-            raise ImucalError("--samples-per-pose must be at least 2")
-        if self.min_poses < 6:
-            raise ImucalError("--min-poses must be at least 6")
-
-
-DEFAULT_CALIBRATION = CalibrationSettings()
 
 
 @dataclass

@@ -10,44 +10,18 @@ import numpy as np
 
 from imucal import mpu6050
 from imucal.algo import allan
-from imucal.algo.clipped_stats import BASIC_VALUES, DEFAULT_CLIP, ClipSettings, clipped_window_means
+from imucal.algo.clipped_stats import ClipSettings, clipped_window_means
 from imucal.algo.noise_model import NoiseFit, NoiseFitSettings, fit_noise
 from imucal.algo.static_intervals import variance_norm
+from imucal.analysis.drift_settings import DEFAULT_DRIFT as DEFAULT_DRIFT
+from imucal.analysis.drift_settings import DriftSettings as DriftSettings
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
 SENSORS = ("accel", "gyro")
-TAU_SPACINGS = ("octave", "log")
 UNITS = {"accel": ("m/s²", "m/s²/√Hz", "m/s³/√Hz"), "gyro": ("rad/s", "rad/s/√Hz", "rad/s²/√Hz")}
 
 
-@dataclass(frozen=True)
-class DriftSettings:
-    """How to characterise a still recording; validated on construction."""
-
-    clip: ClipSettings = DEFAULT_CLIP
-    """Window C (samples), clip half-width k (σ) and basic value of the clipped drift estimate."""
-    tau_spacing: str = "octave"
-    """Allan τ grid: octave (1, 2, 4, … samples) or log (``per_decade`` per decade)."""
-    per_decade: int = 10
-    """τ values per decade of the log grid (count)."""
-    max_series_points: int = 2000
-    """Window estimates kept for plots (count; decimated by averaging beyond it)."""
-
-    def __post_init__(self) -> None:
-        if self.clip.window < 2:
-            raise ImucalError("--window must be at least 2 samples")
-        if not self.clip.k > 0:
-            raise ImucalError("--clip must be positive")
-        if self.clip.basic not in BASIC_VALUES:
-            raise ImucalError(f"--basic must be one of {', '.join(BASIC_VALUES)}")
-        if self.tau_spacing not in TAU_SPACINGS:
-            raise ImucalError("--tau must be octave or log")
-        if self.per_decade < 1 or self.max_series_points < 2:
-            raise ImucalError("per_decade must be ≥ 1 and max_series_points ≥ 2")
-
-
-DEFAULT_DRIFT = DriftSettings()
 
 
 @dataclass

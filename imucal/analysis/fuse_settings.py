@@ -6,14 +6,50 @@ Kept free of the numerical imports so that the command line can list the choices
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from enum import Enum
 from typing import Any, ClassVar
 
 from imucal.errors import ImucalError
 
-METHODS = ("gyro", "accel", "complementary", "compensation", "quaternion", "vqf", "vqf-offline",
-           "smoother")
-KINEMATICS = ("quaternion", "euler")
-FORMS = ("vector", "euler")
+
+class FuseMethod(str, Enum):
+    """The attitude methods (docs: README, fuse)."""
+
+    GYRO = "gyro"
+    ACCEL = "accel"
+    COMPLEMENTARY = "complementary"
+    COMPENSATION = "compensation"
+    QUATERNION = "quaternion"
+    VQF = "vqf"
+    VQF_OFFLINE = "vqf-offline"
+    SMOOTHER = "smoother"
+
+
+class SweepMethod(str, Enum):
+    """The methods with a parameter to sweep."""
+
+    COMPLEMENTARY = "complementary"
+    COMPENSATION = "compensation"
+    QUATERNION = "quaternion"
+
+
+class Kinematics(str, Enum):
+    """gyro: quaternion integration or the thesis' Euler-angle equations."""
+
+    QUATERNION = "quaternion"
+    EULER = "euler"
+
+
+class Form(str, Enum):
+    """compensation: the vector form (any attitude) or the thesis' roll/pitch form."""
+
+    VECTOR = "vector"
+    EULER = "euler"
+
+
+METHODS = tuple(m.value for m in FuseMethod)
+KINEMATICS = tuple(m.value for m in Kinematics)
+FORMS = tuple(m.value for m in Form)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,14 @@ from rich.markup import escape
 from rich.table import Table
 
 from imucal import mpu6050
+from imucal.analysis.calibrate_settings import (
+    DEFAULT_CALIBRATION,
+    CalibrationExport,
+    CalibrationMethod,
+    MultiplierSelection,
+    PoseFit,
+    StartValues,
+)
 from imucal.commands.common import (
     ACCEL_RANGE,
     ACCEL_UNIT,
@@ -33,19 +41,17 @@ from imucal.commands.common import (
 )
 from imucal.errors import ImucalError
 
-EXPORTS = ("i2cdevlib",)
-
 
 def calibrate_cmd(
     session: InputPath,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the calibration "
                                                 "file (JSON) here.", show_default=False)] = None,
-    method: Annotated[str, typer.Option(help="auto: multi-position when there are at least "
-                                        "--min-poses poses, else six-position; six: axis up/down "
-                                        "closed form; multi: nonlinear least squares on "
-                                        "‖C·(l − b)‖ = g; preflight: the gyro bias only, from a "
-                                        "session standing still before take-off (motors idling "
-                                        "allowed), by the thesis' pre-flight loop.")] = "auto",
+    method: Annotated[CalibrationMethod, typer.Option(
+        help="auto: multi-position when there are at least --min-poses poses, else "
+        "six-position; six: axis up/down closed form; multi: nonlinear least squares on "
+        "‖C·(l − b)‖ = g; preflight: the gyro bias only, from a session standing still before "
+        "take-off (motors idling allowed), by the thesis' pre-flight loop.")]
+    = CalibrationMethod(DEFAULT_CALIBRATION.method),
     gravity: Annotated[float | None, typer.Option(help="Local gravity, m/s².")] = None,
     latitude: Annotated[float | None, typer.Option(
         help="Latitude, deg: local gravity from the normal-gravity formula, and the vertical "
@@ -57,11 +63,12 @@ def calibrate_cmd(
         help="Heading of the sensor x axis, deg clockwise from north: also removes the "
         "horizontal Earth rate Ω·cos B (right only if no pose was turned about the "
         "vertical, e.g. a single still recording).")] = None,
-    use: Annotated[str, typer.Option(
+    use: Annotated[PoseFit, typer.Option(
         help="multi: fit pose means weighted by their sample counts (means: unbiased), or "
         "every still sample (samples: the thesis' form, biased by the noise by ≈ σ²/g).")]
-    = "means",
-    start: Annotated[str, typer.Option(help="multi start values: auto, six, nominal.")] = "auto",
+    = PoseFit(DEFAULT_CALIBRATION.use),
+    start: Annotated[StartValues, typer.Option(help="multi start values.")] = StartValues(
+        DEFAULT_CALIBRATION.start),
     window: Annotated[float, typer.Option(help="Still detector window, s.")] = 1.0,
     init: Annotated[float, typer.Option(help="Initial still period, s, that sets the detector "
                                         "threshold.")] = 10.0,
@@ -70,14 +77,14 @@ def calibrate_cmd(
         "instead of multiples of the initial period's.")] = None,
     min_still: Annotated[float, typer.Option(help="Shortest still interval, s.")] = 1.0,
     min_poses: Annotated[int, typer.Option(help="Poses needed for multi-position.")] = 12,
-    selection: Annotated[str, typer.Option(
+    selection: Annotated[MultiplierSelection, typer.Option(
         help="Threshold multiplier choice: per-sample (lowest residual per sample) or summed "
-        "(lowest total cost, as imu_tk).")] = "per-sample",
+        "(lowest total cost, as imu_tk).")] = MultiplierSelection(DEFAULT_CALIBRATION.selection),
     samples_per_pose: Annotated[int | None, typer.Option(
         help="Use only the first N samples of each still interval (imu_tk uses 100).")] = None,
     no_annotations: Annotated[bool, typer.Option(
         "--no-annotations", help="Ignore pose annotations; detect still intervals.")] = False,
-    export: Annotated[str | None, typer.Option(
+    export: Annotated[CalibrationExport | None, typer.Option(
         help="Also print the calibration for another tool: i2cdevlib (MPU-6050 offset "
         "registers and the setXAccelOffset(…) lines for an Arduino sketch).")] = None,
     calibration: CalibrationPath = None,
@@ -100,7 +107,7 @@ def calibrate_cmd(
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"-o": output}, [session, calibration])
-    if method == "preflight":
+    if method is CalibrationMethod.PREFLIGHT:
         from imucal.commands.preflight import preflight_cmd
 
         preflight_cmd(session, output, calibration, latitude, json_out, accel_unit, gyro_unit,
@@ -109,20 +116,18 @@ def calibrate_cmd(
     if calibration is not None:
         raise ImucalError("--calibration is for --method preflight (the calibration whose gyro "
                           "bias it replaces)")
-    if export is not None and export not in EXPORTS:
-        raise ImucalError(f"--export must be one of {', '.join(EXPORTS)}")
     settings = CalibrationSettings(
-        method=method, use=use, start=start, gravity_mps2=gravity, latitude_deg=latitude,
-        height_m=height, heading_deg=heading, window_s=window, init_s=init,
+        method=method.value, use=use.value, start=start.value, gravity_mps2=gravity,
+        latitude_deg=latitude, height_m=height, heading_deg=heading, window_s=window, init_s=init,
         threshold_m2_per_s4=threshold, min_still_s=min_still, min_poses=min_poses,
-        selection=selection, samples_per_pose=samples_per_pose,
+        selection=selection.value, samples_per_pose=samples_per_pose,
         use_annotations=not no_annotations,
     )
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range,
                       imu=imu, topic=topic)
     result = calibrate(data, settings)
     obj = result.to_json()
-    if export == "i2cdevlib":
+    if export is CalibrationExport.I2CDEVLIB:
         obj["i2cdevlib"] = i2cdevlib_offsets(result)
     if output is not None:
         with atomic_output(output) as tmp:

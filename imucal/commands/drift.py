@@ -10,6 +10,8 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from imucal.algo.clipped_stats import Basic
+from imucal.analysis.drift_settings import DEFAULT_DRIFT, TauSpacing
 from imucal.commands.common import (
     ACCEL_RANGE,
     ACCEL_UNIT,
@@ -39,11 +41,11 @@ def drift_cmd(
                                         "estimate (thesis: 100).")] = 100,
     clip: Annotated[float, typer.Option(help="k: clip each window's samples to basic ± k·σ.")]
     = 1.0,
-    basic: Annotated[str, typer.Option(help="The value clipping centres on: mean (the window's "
+    basic: Annotated[Basic, typer.Option(help="The value clipping centres on: mean (the window's "
                                        "mean), median, or running (the previous window's "
-                                       "estimate).")] = "mean",
-    tau: Annotated[str, typer.Option(help="Allan τ spacing: octave (1, 2, 4, … samples) or log "
-                                     "(10 per decade).")] = "octave",
+                                       "estimate).")] = Basic(DEFAULT_DRIFT.clip.basic),
+    tau: Annotated[TauSpacing, typer.Option(help="Allan τ spacing: octave (1, 2, 4, … samples) or log "
+                                     "(10 per decade).")] = TauSpacing(DEFAULT_DRIFT.tau_spacing),
     kalibr: Annotated[Path | None, typer.Option(
         "--kalibr", help="Write Kalibr's imu.yaml (worst axis per sensor, update_rate).",
         show_default=False)] = None,
@@ -62,12 +64,13 @@ def drift_cmd(
     overlapping Allan deviation, with confidence intervals. Record the sensor still, after it
     has warmed up; an hour or more shows the random walk."""
     from imucal.algo.clipped_stats import ClipSettings
-    from imucal.analysis.drift import DriftSettings, drift
+    from imucal.analysis.drift import drift
+    from imucal.analysis.drift_settings import DriftSettings
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"--kalibr": kalibr}, [session, calibration])
-    settings = DriftSettings(clip=ClipSettings(window, clip, basic), tau_spacing=tau)
+    settings = DriftSettings(clip=ClipSettings(window, clip, basic.value), tau_spacing=tau.value)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
     result = drift(data, settings)

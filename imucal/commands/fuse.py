@@ -11,6 +11,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from imucal.analysis.fuse_settings import DEFAULT_FUSE, Form, FuseMethod, Kinematics, SweepMethod
 from imucal.commands.common import (
     ACCEL_RANGE,
     ACCEL_UNIT,
@@ -32,7 +33,7 @@ from imucal.commands.common import (
     warn,
 )
 
-Method = Annotated[str, typer.Option(
+Method = Annotated[FuseMethod, typer.Option(
     help="gyro (rate integration only: drifts), accel (tilt only), complementary (the "
     "thesis' Arduino filter, --gain), compensation (the thesis' mutual-compensation scheme, "
     "--order, --time-constant), quaternion (complementary quaternion filter with bias "
@@ -46,7 +47,7 @@ Reference = Annotated[Path | None, typer.Option(
 
 def fuse_cmd(
     session: InputPath,
-    method: Method = "complementary",
+    method: Method = FuseMethod(DEFAULT_FUSE.method),
     gain: Annotated[float, typer.Option(help="complementary: K in angle = K·(angle + ω·dt) + "
                                         "(1 − K)·angle_acc.")] = 0.95,
     order: Annotated[int, typer.Option(help="compensation: order of F(p), 1 or 3.")] = 3,
@@ -54,12 +55,12 @@ def fuse_cmd(
         help="compensation: T of F(p), s (default 5). complementary: T instead of --gain, "
         "K = T/(T + dt) at the recording's rate (the thesis' K = 0.95 at 20 ms is T ≈ 0.38 s).",
         show_default=False)] = None,
-    form: Annotated[str, typer.Option(help="compensation: vector (valid at any attitude) or "
-                                      "euler (the thesis' roll/pitch form).")] = "vector",
+    form: Annotated[Form, typer.Option(help="compensation: vector (valid at any attitude) or "
+                                      "euler (the thesis' roll/pitch form).")] = Form.VECTOR,
     tau: Annotated[float, typer.Option(help="quaternion, smoother: accelerometer low-pass time "
                                        "constant, s.")] = 3.0,
-    kinematics: Annotated[str, typer.Option(help="gyro: quaternion or euler (the thesis' "
-                                            "Euler-angle equations).")] = "quaternion",
+    kinematics: Annotated[Kinematics, typer.Option(help="gyro: quaternion or euler (the thesis' "
+                                            "Euler-angle equations).")] = Kinematics.QUATERNION,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Attitude CSV: t, "
                                                 "roll_deg, pitch_deg, yaw_deg, qw, qx, qy, qz.",
                                                 show_default=False)] = None,
@@ -91,8 +92,8 @@ def fuse_cmd(
 
     check_outputs({"-o": output}, [session, reference, calibration])
     options = {"time_constant_s": time_constant} if time_constant is not None else {}
-    settings = fuse_settings(method, gain=gain, order=order, form=form, tau_s=tau,
-                             kinematics=kinematics, **options)
+    settings = fuse_settings(method.value, gain=gain, order=order, form=form.value, tau_s=tau,
+                             kinematics=kinematics.value, **options)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
     result = fuse(data, settings)
@@ -111,7 +112,7 @@ def fuse_cmd(
         "parameters": {"gain": gain, "order": order, "time_constant": time_constant,
                        "effective_gain": settings.gain_at(data.rate_hz)
                        if isinstance(settings, ComplementaryFuse) else None,
-                       "form": form, "tau": tau, "kinematics": kinematics},
+                       "form": form.value, "tau": tau, "kinematics": kinematics.value},
         "inclination_rmse_deg": rmse,
         "final_attitude_deg": {"roll": float(roll[-1]), "pitch": float(pitch[-1]),
                                "yaw": float(yaw[-1])},
@@ -128,7 +129,7 @@ def fuse_cmd(
         return
     for n in result.notes:
         console.print(f"  note: {escape(str(n))}")
-    console.print(f"{escape(data.name)}: {method}, {data.n:,} samples over {data.duration_s:.1f} s")
+    console.print(f"{escape(data.name)}: {result.method}, {data.n:,} samples over {data.duration_s:.1f} s")
     if rmse is not None:
         console.print(f"  inclination RMSE against ground truth: [bold]{rmse:.3f}°[/]")
     if result.bias is not None:
@@ -157,8 +158,8 @@ def _bias_json(t: np.ndarray, bias, sigma, max_points: int = 200) -> dict | None
 
 def sweep_cmd(
     session: InputPath,
-    method: Annotated[str, typer.Option(help="complementary (gain K), compensation (T) or "
-                                        "quaternion (τ).")] = "complementary",
+    method: Annotated[SweepMethod, typer.Option(help="complementary (gain K), compensation (T) "
+                                                "or quaternion (τ).")] = SweepMethod.COMPLEMENTARY,
     gains: Annotated[str | None, typer.Option(
         help="complementary gains K to try instead of the default: start:stop:step or a comma "
         "list (default: a log grid of T = K·dt/(1 − K), 0.01…100 s, refined around the "
@@ -194,16 +195,18 @@ def sweep_cmd(
     from imucal.analysis.fuse import parse_range, sweep
     from imucal.analysis.fuse_settings import CompensationFuse
 
+    name = method.value
+
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
     text = {"complementary": gains, "compensation": time_constants, "quaternion": taus}.get(
-        method, gains)
+        name, gains)
     values = None if text is None else parse_range(text)
     q_true = load_reference(data, reference)
-    res = sweep(data, method, values, q_true,
-                CompensationFuse(order=order) if method == "compensation" else None, refine)
+    res = sweep(data, name, values, q_true,
+                CompensationFuse(order=order) if name == "compensation" else None, refine)
     finite = [None if not math.isfinite(v) else v for v in res.time_constants_s]
-    obj = {"method": method, "gains": res.values.tolist(),
+    obj = {"method": name, "gains": res.values.tolist(),
            "inclination_rmse_deg": res.scores.tolist(), "best_gain": res.best,
            "parameter": res.parameter, "score": res.score_kind,
            "time_constants_s": finite, "best_time_constant_s": res.best_time_constant_s
@@ -215,7 +218,7 @@ def sweep_cmd(
         print_json(obj)
         return
     against = "against ground truth" if q_true is not None else "reference-free score"
-    t = Table(title=f"{escape(data.name)}: {method} sweep ({against})", title_justify="left")
+    t = Table(title=f"{escape(data.name)}: {name} sweep ({against})", title_justify="left")
     t.add_column(res.parameter, justify="right")
     if res.equivalent_time_constant_s is not None:
         t.add_column("T = K·dt/(1−K), s", justify="right")
@@ -229,7 +232,7 @@ def sweep_cmd(
         row.append(f"{res.scores[i]:.3f}{mark}")
         t.add_row(*row)
     console.print(t)
-    if method == "complementary":
+    if name == "complementary":
         console.print(f"best: K = {res.best:.6g} (T = {res.best_time_constant_s:.4g} s at "
                       f"{data.rate_hz:g} Hz), {res.best_score:.3f}°; use --time-constant "
                       f"{res.best_time_constant_s:.3g} to keep it at another rate")

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
+from imucal.analysis.fuse_settings import FuseMethod
 from imucal.commands.common import (
     ACCEL_RANGE,
     ACCEL_UNIT,
@@ -36,7 +37,7 @@ def report_cmd(
     attitude: Annotated[Path | None, typer.Option(
         "--attitude", help="An attitude CSV from `imucal fuse -o` to show.",
         show_default=False)] = None,
-    method: Annotated[str | None, typer.Option(
+    method: Annotated[FuseMethod | None, typer.Option(
         help="Compute attitude with this fuse method (default: complementary, for recordings "
         "that move).", show_default=False)] = None,
     reference: Annotated[Path | None, typer.Option(
@@ -94,7 +95,8 @@ def report_cmd(
     if attitude is not None:
         att = attitude_on(raw, *read_attitude_csv(attitude), attitude.name)
     info = describe_session(session, raw, decoded) if decoded is not None else None
-    content = analyse(raw, info=info, calibration=cal, attitude=att, method=method,
+    content = analyse(raw, info=info, calibration=cal, attitude=att,
+                      method=None if method is None else method.value,
                       q_true=q_true)
     if suffix == ".csv":
         with atomic_output(output) as tmp:

@@ -1,0 +1,126 @@
+"""The settings of `imucal calibrate` (frozen, validated on construction) and the names of their
+choices; kept free of the numerical imports so that the command line lists the choices cheaply."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+from imucal.algo.clipped_stats import DEFAULT_CLIP, ClipSettings
+from imucal.errors import ImucalError
+
+
+class CalibrationMethod(str, Enum):
+    """auto: multi when there are enough poses, else six; six: closed form; multi: least squares."""
+
+    AUTO = "auto"
+    SIX = "six"
+    MULTI = "multi"
+    PREFLIGHT = "preflight"
+    """The command's gyro-bias-only pre-flight calibration (:mod:`imucal.analysis.preflight`),
+    not a method of :class:`CalibrationSettings`."""
+
+
+class PoseFit(str, Enum):
+    """multi: fit the pose means (weighted by sample counts) or every still sample."""
+
+    MEANS = "means"
+    SAMPLES = "samples"
+
+
+class StartValues(str, Enum):
+    """multi start values."""
+
+    AUTO = "auto"
+    SIX = "six"
+    NOMINAL = "nominal"
+
+
+class MultiplierSelection(str, Enum):
+    """How the detector's threshold multiplier is chosen."""
+
+    PER_SAMPLE = "per-sample"
+    SUMMED = "summed"
+
+
+class CalibrationExport(str, Enum):
+    """Other tools' forms of a calibration."""
+
+    I2CDEVLIB = "i2cdevlib"
+
+
+METHODS = tuple(m.value for m in CalibrationMethod if m is not CalibrationMethod.PREFLIGHT)
+"""The methods of :func:`imucal.analysis.calibrate.calibrate`."""
+USES = tuple(m.value for m in PoseFit)
+STARTS = tuple(m.value for m in StartValues)
+SELECTIONS = tuple(m.value for m in MultiplierSelection)
+EXPORTS = tuple(m.value for m in CalibrationExport)
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """How to calibrate; validated on construction (ImucalError names the problem)."""
+
+    method: str = "auto"
+    """auto (multi when there are enough poses, else six), six or multi."""
+    use: str = "means"
+    """multi: fit pose means weighted by their sample counts ("means", unbiased and as precise)
+    or every still sample ("samples", the thesis' form, biased by the noise by ≈ σ²/g)."""
+    start: str = "auto"
+    """multi start values: auto (six-position result when all six orientations exist, else
+    nominal), six, nominal."""
+    gravity_mps2: float | None = None
+    """Local gravity; default: normal gravity at ``latitude_deg`` (or at 45°)."""
+    latitude_deg: float | None = None
+    """Sets normal gravity, and the Earth rate removed from the gyro bias."""
+    height_m: float = 0.0
+    """Height above the ellipsoid, with ``latitude_deg``."""
+    heading_deg: float | None = None
+    """Heading of the sensor x axis, clockwise from north: also removes the horizontal Earth
+    rate."""
+    window_s: float = 1.0
+    """Detector window (rounded to an odd number of samples, at least 11)."""
+    init_s: float = 10.0
+    """Initial still period that sets the detector threshold."""
+    threshold_m2_per_s4: float | None = None
+    """Absolute detector threshold, ‖var‖ in (m/s²)²; overrides init_s and the multipliers."""
+    multipliers: tuple[float, ...] = tuple(range(2, 11))
+    """Threshold multipliers of the initial period's variance norm to try (dimensionless)."""
+    min_still_s: float = 1.0
+    samples_per_pose: int | None = None
+    """Use only the first N samples of each still interval (imu_tk uses 100)."""
+    selection: str = "per-sample"
+    """How to pick the threshold multiplier: lowest residual per sample, or "summed" cost."""
+    min_poses: int = 12
+    max_angle_deg: float = 5.0
+    clip: ClipSettings = DEFAULT_CLIP
+    gyro_rotations: bool = True
+    use_annotations: bool = True
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
+        if self.use not in USES:
+            raise ImucalError("--use must be samples or means")
+        if self.start not in STARTS:
+            raise ImucalError("--start must be auto, six or nominal")
+        if self.selection not in SELECTIONS:
+            raise ImucalError("--selection must be per-sample or summed")
+        if self.gravity_mps2 is not None and not 9.7 < self.gravity_mps2 < 9.9:
+            raise ImucalError(f"--gravity {self.gravity_mps2} is not a value of g on Earth "
+                              "(9.78–9.84 m/s²); give it in m/s²")
+        if self.latitude_deg is not None and not -90 <= self.latitude_deg <= 90:
+            raise ImucalError("--latitude must be between -90 and 90 degrees")
+        for name, flag in (("window_s", "--window"), ("init_s", "--init"),
+                           ("min_still_s", "--min-still")):
+            if not getattr(self, name) > 0:
+                raise ImucalError(f"{flag} must be positive (seconds)")
+        if self.threshold_m2_per_s4 is not None and not self.threshold_m2_per_s4 > 0:
+            raise ImucalError("--threshold must be positive ((m/s²)²)")
+        if self.samples_per_pose is not None and self.samples_per_pose < 2:
+            raise ImucalError("--samples-per-pose must be at least 2")
+        if self.min_poses < 6:
+            raise ImucalError("--min-poses must be at least 6")
+
+
+DEFAULT_CALIBRATION = CalibrationSettings()
