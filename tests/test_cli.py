@@ -124,7 +124,7 @@ def test_help_reads_as_a_person_sees_it():
     assert "<bool>" not in top and "--version" in top
     cal = run_cli("calibrate", "--help").stdout
     assert "<bool>" not in cal and "--json" in cal and "--no-annotations" in cal
-    assert "<auto|six|multi>" in cal and "<mps2|g|counts>" in cal
+    assert "<auto|six|multi|" in cal and "<mps2|g|counts>" in cal
     fuse = run_cli("fuse", "--help").stdout
     assert "<gyro|accel|" in fuse  # the method choices (folded at the terminal's width)
     for info in app.registered_commands:
