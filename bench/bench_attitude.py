@@ -1,4 +1,6 @@
-"""Attitude benchmark on BROAD (real IMU, optical ground truth) and speed on 1e6 samples.
+"""Attitude benchmark on BROAD (real IMU, optical ground truth), on simulated flights (the
+``flight`` scenario and the ``drone`` scenario at several rotor-vibration levels), the sweep,
+the pre-flight gyro calibration's time to accuracy, and speed on 1e6 samples.
 
 Every method runs side by side on the same arrays: imucal's methods, VQF (``vqf`` package,
 online and offline, 6D) and Madgwick / Mahony (the ``ahrs`` package, default gains). Metric:
@@ -7,7 +9,12 @@ imucal's parameters are its defaults (chosen on the simulator and on principle: 
 VQF's default accelerometer time constant, T = 5 s for the compensation scheme from the
 simulated-flight sweep); nothing is tuned per trial.
 
-    python bench/bench_attitude.py [--no-ahrs] [--speed-samples 1000000]
+    python bench/bench_attitude.py [--no-ahrs] [--speed-samples 1000000] [--seeds 1,2,3]
+
+Bias error: the largest |estimate − truth| of any axis after the first 10 s (the simulator's
+truth: its drawn bias and temperature coefficient at the sensor's temperature, less the
+calibration applied; BROAD: the mean of gyro − optical rate over the trial). Yaw drift: the
+largest heading error against the truth over the recording (6 axes have no heading reference).
 """
 
 from __future__ import annotations
@@ -140,16 +147,215 @@ def reference_free(seeds=(1, 2, 3, 4, 5)) -> None:
                   f"{truth.scores[i]:.2f}°)")
 
 
+COMPARED = ("vqf", "vqf-offline", "quaternion", "smoother", "compensation", "gyro")
+
+
+def _yaw_drift_deg(q: np.ndarray, q_true: np.ndarray) -> float:
+    from imucal.algo import quaternion as quat
+
+    ok = np.all(np.isfinite(q_true), axis=1)
+    e = quat.multiply(q[ok], quat.conjugate(q_true[ok]))
+    _, _, y = quat.to_euler(e)
+    y = np.degrees(np.unwrap(y))
+    return float(np.abs(y - y[0]).max())
+
+
+def _bias_error(bias, t: np.ndarray, truth: np.ndarray) -> float | None:
+    if bias is None or np.ndim(bias) != 2:
+        return None
+    sel = t > t[0] + 10.0
+    return float(np.abs(np.asarray(bias)[sel] - truth[sel]).max())
+
+
+def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None) -> dict:
+    row = {}
+    for m in COMPARED:
+        t0 = time.perf_counter()
+        r = fuse(d, fuse_settings(m))
+        el = time.perf_counter() - t0
+        row[m] = (inclination_rmse_deg(r.q, q_true, mask), _yaw_drift_deg(r.q, q_true),
+                  _bias_error(r.bias, d.t, truth_bias), d.n / el)
+    return row
+
+
+def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
+    print(f"\n{title}")
+    print(f"{'case':28s} " + " ".join(f"{m:>24s}" for m in COMPARED))
+    print(f"{'':28s} " + " ".join(f"{'incl° yaw° bias mrad/s':>24s}" for _ in COMPARED))
+    for name, row in rows:
+        cells = []
+        for m in COMPARED:
+            rm, yw, be, _ = row[m]
+            cells.append(f"{rm:6.2f} {yw:6.1f} " + (f"{be * 1e3:6.2f}" if be is not None
+                                                   else f"{'—':>6s}"))
+        print(f"{name[:28]:28s} " + " ".join(f"{c:>24s}" for c in cells))
+    worst = {}
+    checks = []
+    for name, row in rows:
+        q, v, s, vo = row["quaternion"][0], row["vqf"][0], row["smoother"][0], \
+            row["vqf-offline"][0]
+        ok = (q <= 1.1 * v, s <= vo, row["quaternion"][1] <= row["vqf"][1],
+              (row["quaternion"][2] or 0) <= 0.005, (row["smoother"][2] or 0) <= 0.005)
+        checks.append((name, ok))
+        worst[name] = (q / v, s / vo)
+    print("targets per case (quaternion ≤ 1.1×VQF, smoother ≤ offline VQF, quaternion yaw ≤ "
+          "VQF yaw, quaternion / smoother bias ≤ 5 mrad/s):")
+    for name, ok in checks:
+        print(f"  {name[:28]:28s} " + " ".join("yes" if x else "NO" for x in ok)
+              + f"   ratios q/VQF {worst[name][0]:.2f}, smoother/offline {worst[name][1]:.2f}")
+    speeds = {m: np.mean([row[m][3] for _, row in rows]) for m in COMPARED}
+    print("  mean speed, M samples/s: " + ", ".join(f"{m} {v / 1e6:.2f}" for m, v in
+                                                   speeds.items()))
+    return dict(rows)
+
+
+def broad_bias_yaw() -> None:
+    """BROAD with yaw drift and bias error (truth bias: mean gyro − optical rate)."""
+    from imucal.algo import quaternion as quat
+
+    rows = []
+    for d, q_true, mask in trials():
+        ok = np.all(np.isfinite(q_true), axis=1)
+        q = np.where(ok[:, None], q_true, [1.0, 0, 0, 0])
+        dq = quat.multiply(quat.conjugate(q[:-1]), q[1:])
+        w = quat.to_rotvec(dq) * d.rate_hz
+        good = ok[:-1] & ok[1:]
+        b = np.median(d.gyro[:-1][good] - w[good], axis=0)
+        rows.append((d.name, _row(d, q_true, np.tile(b, (d.n, 1)), mask)))
+    _print_rows("BROAD: inclination RMSE over movement, yaw drift, bias error", rows)
+
+
+def _calibrated_sim(path: Path, offset_dps: float = 0.3):
+    """A simulated session calibrated with its true errors, the gyro bias left off by
+    ``offset_dps`` on every axis (a realistic residual), and the bias truth over time."""
+    from scipy.ndimage import uniform_filter1d
+
+    from imucal.io.calibration_file import Calibration, apply_calibration
+    from imucal.io.load import load_imu
+
+    d0 = load_imu(path)
+    tp = d0.truth_params
+    off = np.radians(offset_dps) * np.ones(3)
+    m = np.array(tp["gyro_calibration"]["matrix"])
+    d = apply_calibration(d0, Calibration(
+        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
+        np.array(tp["gyro_bias"]) + off, m, 9.81))
+    temp = uniform_filter1d(d0.temp, max(1, int(5 * d0.rate_hz)), mode="nearest")
+    truth = (np.array(tp["gyro_tempco"])[None] * (temp - tp["temp_ref_c"])[:, None] - off) @ m.T
+    return d, truth
+
+
+def simulated(seeds: list[int]) -> None:
+    import tempfile
+
+    from imucal.sim.simulator import SimSettings, simulate
+
+    cases = [(f"flight seed {s}", SimSettings(scenario="flight", seed=s)) for s in seeds]
+    vib = (0.5, 1.5, 3.0)
+    cases += [(f"drone seed {s} {v:g} g", SimSettings(scenario="drone", seed=s, vibration_g=v))
+              for s in seeds for v in vib]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, st in cases:
+            p = Path(tmp) / "s.mcap"
+            simulate(st).write(p)
+            d, truth = _calibrated_sim(p)
+            rows.append((name, _row(d, d.truth_q, truth)))
+    _print_rows("simulated flights (calibrated, gyro bias 0.3 deg/s off): inclination RMSE, "
+                "yaw drift, bias error", rows)
+
+
+def sweep_bench() -> None:
+    """The old fixed grid against the log-T grid with refinement, on 120 s flights."""
+    import tempfile
+
+    from imucal.analysis.fuse import parse_range, sweep
+    from imucal.sim.simulator import SimSettings, simulate
+
+    print("\nsweep: K grid 0:1:0.05 vs log grid of T refined (Brent in log T), "
+          "complementary, 120 s flights")
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in (1, 2, 3):
+            p = Path(tmp) / "f.mcap"
+            simulate(SimSettings(scenario="flight", seed=seed)).write(p)
+            d, _ = _calibrated_sim(p, 0.0)
+            old = sweep(d, "complementary", parse_range("0:1:0.05"), d.truth_q)
+            t0 = time.perf_counter()
+            new = sweep(d, "complementary", None, d.truth_q)
+            el = time.perf_counter() - t0
+            dense = parse_range("0.95:0.9999:0.0001")
+            brute = sweep(d, "complementary", dense, d.truth_q)
+            print(f"  seed {seed}: grid best K {old.best:.2f} {np.nanmin(old.scores):.3f}°; "
+                  f"refined K {new.best:.5f} (T {new.best_time_constant_s:.3f} s) "
+                  f"{new.best_score:.3f}° in {len(new.values)} evaluations, {el:.1f} s; dense "
+                  f"K grid (step 1e-4) best {np.nanmin(brute.scores):.3f}° → refined/dense "
+                  f"{new.best_score / np.nanmin(brute.scores):.4f}")
+            for method in ("compensation", "quaternion"):
+                r = sweep(d, method, None, d.truth_q)
+                print(f"    {method}: best {r.parameter} {r.best:.3g} s, {r.best_score:.3f}° "
+                      f"({len(r.values)} evaluations)")
+
+
+def preflight_curves(seeds: list[int]) -> None:
+    """Time to accuracy of the gyro bias standing on the ground: the pre-flight loop, plain
+    averaging of the gyro, and the quaternion filter's Kalman in-run estimate."""
+    import tempfile
+
+    from imucal.algo.attitude.preflight import preflight_loop, running_mean, sensor_drift
+    from imucal.algo.attitude.quaternion_filter import run_quaternion_filter
+    from imucal.algo.attitude.tilt import initial_attitude
+    from imucal.sim.simulator import SimSettings, simulate
+
+    times = (1, 2, 5, 10, 20, 30, 60, 120)
+    print("\npre-flight gyro calibration: bias error of the horizontal axes (mrad/s, worst "
+          "of x, y) after t s on the ground; truth = the bias at that instant (warming)")
+    print(f"{'case':26s} {'method':10s} " + " ".join(f"{t:>6d}s" for t in times))
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            for vib in (0.0, 1.0, 3.0):
+                p = Path(tmp) / "g.mcap"
+                simulate(SimSettings(scenario="preflight", seed=seed, duration_s=125.0,
+                                     vibration_g=vib)).write(p)
+                d, truth = _calibrated_sim(p, 1.0)
+                q0 = initial_attitude(d.accel, d.rate_hz)
+                q, dd = preflight_loop(d.gyro, d.accel, d.t, q0)
+                est = {"loop": sensor_drift(q, dd), "mean": running_mean(d.gyro),
+                       "kalman": run_quaternion_filter(d.gyro, d.accel, d.t, q0).bias}
+                for name, b in est.items():
+                    cells = []
+                    for ts in times:
+                        k = min(int(np.searchsorted(d.t, ts)), d.n - 1)
+                        cells.append(f"{np.abs(b[k, :2] - truth[k, :2]).max() * 1e3:7.3f}")
+                    print(f"{f'seed {seed}, {vib:g} g idling':26s} {name:10s} " + " ".join(cells))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--no-ahrs", action="store_true")
     ap.add_argument("--speed-samples", type=int, default=1_000_000)
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--only", default="", help="comma list of sections: broad, broad-bias, "
+                    "sim, sweep, preflight, speed, free")
     a = ap.parse_args()
-    if not SHARED.exists():
+    seeds = [int(x) for x in a.seeds.split(",")]
+    only = set(a.only.split(",")) if a.only else {"broad", "broad-bias", "sim", "sweep",
+                                                  "preflight", "speed", "free"}
+    if not SHARED.exists() and only & {"broad", "broad-bias", "speed"}:
         raise SystemExit("../shared/data/broad not found")
-    broad(not a.no_ahrs)
-    speed(a.speed_samples)
-    reference_free()
+    if "broad" in only:
+        broad(not a.no_ahrs)
+    if "broad-bias" in only:
+        broad_bias_yaw()
+    if "sim" in only:
+        simulated(seeds)
+    if "sweep" in only:
+        sweep_bench()
+    if "preflight" in only:
+        preflight_curves(seeds)
+    if "speed" in only:
+        speed(a.speed_samples)
+    if "free" in only:
+        reference_free()
 
 
 if __name__ == "__main__":

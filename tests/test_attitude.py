@@ -245,6 +245,7 @@ def test_quaternion_filter_kernel_equals_reference():
         filter_reference,
         initial_variance,
         run_quaternion_filter,
+        temperature_variance,
     )
 
     rng = np.random.default_rng(5)
@@ -257,14 +258,15 @@ def test_quaternion_filter_kernel_equals_reference():
     a[500:1000] += rng.normal(0, 1.0, (500, 3))
     a[1100:] *= 1.05  # a banked turn: |a| above g while turning about the vertical
     q0 = quat.normalize(np.array([1.0, 0.02, -0.01, 0.3]))
+    temp = 25.0 + 3.0 * (1 - np.exp(-t / 5.0)) + rng.normal(0, 0.003, n)  # warming
     s = DEFAULT_QUATERNION
     c = QuaternionCoefficients.from_settings(s, t)
     for b0, s0, fixed in ((None, None, None), (np.array([0.01, -0.02, 0.005]), np.full(3, 1e-3),
                                                None),
                           (None, None, rng.normal(0, 0.01, (n, 3)))):
-        fast = run_quaternion_filter(g, a, t, q0, s, b0, s0, fixed)
+        fast = run_quaternion_filter(g, a, t, q0, s, b0, s0, fixed, temp=temp)
         ref = filter_reference(g, a, t, c, q0, np.zeros(3) if b0 is None else b0,
-                               initial_variance(s, s0), fixed)
+                               initial_variance(s, s0), fixed, temperature_variance(temp, t, s))
         assert np.allclose(fast.q, ref.q, atol=1e-10)
         assert np.allclose(fast.bias, ref.bias, atol=1e-12)
         assert np.allclose(fast.bias_sigma, ref.bias_sigma, atol=1e-12)

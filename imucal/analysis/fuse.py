@@ -114,12 +114,13 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
         b0, b0_sigma = _alignment_bias(data, notes)
         r = run_quaternion_filter(g, a, t, initial_attitude(a, fs),
                                   QuaternionFilterSettings(tau_s=s.tau_s), b0=b0,
-                                  b0_sigma=b0_sigma)
+                                  b0_sigma=b0_sigma, temp=data.temp)
         return FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma)
     if isinstance(s, VqfFuse):
         q, bq = vqf_attitude(g, a, t, offline=s.offline)
         return FuseResult(s.method, q, bq, notes)
-    q, bq, sigma = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau_s), with_sigma=True)
+    q, bq, sigma = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau_s), with_sigma=True,
+                          temp=data.temp)
     return FuseResult("smoother", q, bq, notes, sigma)
 
 

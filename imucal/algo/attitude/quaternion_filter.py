@@ -84,6 +84,11 @@ class QuaternionFilterSettings:
     bias_vertical_forgetting: float = 1e-4
     """Weight of the pseudo-measurement pulling the unobservable (world-vertical) part of the
     bias to zero, relative to a motion measurement."""
+    bias_tempco_dps_per_c: float = 0.16
+    """How much the bias may move per °C (the datasheet's temperature coefficient bound): a
+    temperature change of ΔT adds (this)²·|ΔT|·1 °C to the bias variance (0: off)."""
+    temperature_tau_s: float = 10.0
+    """Time constant of the temperature's low-pass for that, s."""
     bias_clip_dps: float = 2.0
     """Largest bias innovation one motion update may use, deg/s."""
     bias_estimation: bool = True
@@ -91,7 +96,7 @@ class QuaternionFilterSettings:
     butterworth: bool = True
     """Low-pass: a second-order Butterworth at f_c = √2/(2πτ) (regular sampling), else two
     first-order stages."""
-    disturbance_mps2: float = 0.3
+    disturbance_mps2: float = 0.15
     """|lp(a)| − g_still beyond which the accelerometer is left out while turning, m/s² (0:
     never)."""
     turn_rate_dps: float = 5.0
@@ -103,6 +108,10 @@ class QuaternionFilterSettings:
     the low-pass took in since it left is taken back), s."""
     disturbance_max_s: float = 60.0
     """Longest time the accelerometer is left out in one stretch, s."""
+    disturbance_grace_s: float = 0.0
+    """Dips of the turn condition shorter than this do not end a turn, s (0: any dip does; on
+    BROAD's hand-held translations a grace of 0.3 s already lets their norm swings add up to
+    false turns)."""
     gravity_mps2: float = G0
 
 
@@ -112,8 +121,8 @@ DEFAULT_QUATERNION = QuaternionFilterSettings()
 _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
 _TAU, _REST_MIN, _REST_TAU, _REST_SHORT, _REST_GYR, _REST_ACC = 5, 6, 7, 8, 9, 10
 _P0, _V, _W_MOTION, _W_VERT, _W_REST, _CLIP, _GATE2, _DIST, _G, _ESTIMATE = range(11, 21)
-_GATE_VAR, _DIST_MAX, _DIST_TAU, _DIST_MIN, _TURN = 21, 22, 23, 24, 25
-_N_COEF = 26
+_GATE_VAR, _DIST_MAX, _DIST_TAU, _DIST_MIN, _TURN, _GRACE = 21, 22, 23, 24, 25, 26
+_N_COEF = 27
 
 
 @dataclass(frozen=True)
@@ -146,6 +155,7 @@ class QuaternionCoefficients:
     disturbance_tau_s: float
     disturbance_min_s: float
     disturbance_max_s: float
+    disturbance_grace_s: float
     gravity_mps2: float
     estimate_bias: bool
 
@@ -169,6 +179,7 @@ class QuaternionCoefficients:
             disturbance_mps2=s.disturbance_mps2, turn_rate_rad_s=math.radians(s.turn_rate_dps),
             disturbance_tau_s=s.disturbance_tau_s,
             disturbance_min_s=s.disturbance_min_s, disturbance_max_s=s.disturbance_max_s,
+            disturbance_grace_s=s.disturbance_grace_s,
             gravity_mps2=s.gravity_mps2,
             estimate_bias=s.bias_estimation)
 
@@ -182,7 +193,7 @@ class QuaternionCoefficients:
         a[_CLIP], a[_GATE2], a[_DIST] = self.bias_clip_rad_s, self.rest_gate2, self.disturbance_mps2
         a[_DIST_MAX] = self.disturbance_max_s
         a[_DIST_TAU], a[_DIST_MIN] = self.disturbance_tau_s, self.disturbance_min_s
-        a[_TURN] = self.turn_rate_rad_s
+        a[_TURN], a[_GRACE] = self.turn_rate_rad_s, self.disturbance_grace_s
         a[_G], a[_ESTIMATE] = self.gravity_mps2, 1.0 if self.estimate_bias else 0.0
         a[_GATE_VAR] = self.rest_gate_var
         return a
@@ -218,9 +229,10 @@ def _inv3(m):
 
 
 @njit(cache=True, nogil=True)
-def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, out_p, out_rest,
-            out_turn):
-    """The per-sample loop. Inputs gyr, acc (N×3), t (N); coefficients ``coef``
+def _filter(gyr, acc, t, p_extra, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, out_p,
+            out_rest, out_turn):
+    """The per-sample loop. Inputs gyr, acc (N×3), t (N), p_extra (N: bias variance added
+    at each sample besides the drift, from the temperature); coefficients ``coef``
     (QuaternionCoefficients.as_array); initial state q0 (4), b0 (3), p0 (3, variances);
     ``fixed_bias`` (N×3, used when ``use_fixed``); outputs out_q (N×4), out_b, out_p (N×3),
     out_rest, out_turn (N)."""
@@ -279,6 +291,7 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
     rest_time = 0.0
     steady_time = 0.0
     dist_time = 0.0
+    calm_time = 0.0
     wz = 0.0
     H = np.zeros((3, 3))
     e = np.zeros(3)
@@ -326,14 +339,20 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
         ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
         _, _, vz = _rot(ow, ox, oy, oz, gyr[k, 0] - b[0], gyr[k, 1] - b[1], gyr[k, 2] - b[2])
         wz += ald * (vz - wz)
-        off_g = dist > 0 and nrd - g_ref > dist and abs(wz) > coef[_TURN]
+        h = 0.5 if dist_time > 0.0 else 1.0  # hysteresis: half the thresholds to stay
+        off_g = dist > 0 and nrd - g_ref > h * dist and abs(wz) > h * coef[_TURN]
         out_turn[k] = off_g
         if off_g and dist_time == 0.0:  # the low-pass as it was when the norm left g
             snap1[:] = s1
             snap2[:] = s2
             snapy[:] = y
         was = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
-        dist_time = dist_time + dt if off_g else 0.0
+        calm_time = 0.0 if off_g else calm_time + dt
+        # a turn stays one turn through dips shorter than disturbance_grace_s
+        if off_g or (dist_time > 0.0 and calm_time < coef[_GRACE]):
+            dist_time += dt
+        else:
+            dist_time = 0.0
         disturbed = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
         if disturbed and not was:  # confirmed: take back what the low-pass took in since
             s1[:] = snap1
@@ -391,7 +410,7 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
         if estimate and dt > 0:
             for i in range(3):
                 if P[i, i] < coef[_P0]:
-                    P[i, i] += coef[_V] * dt
+                    P[i, i] += coef[_V] * dt + p_extra[k]
             update = False
             if at_rest:
                 H[:, :] = 0.0
@@ -432,7 +451,8 @@ def _filter(gyr, acc, t, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, 
 
 def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: QuaternionCoefficients,
                      q0: np.ndarray, b0: np.ndarray, p0: np.ndarray,
-                     fixed_bias: np.ndarray | None = None) -> QuaternionFilterResult:
+                     fixed_bias: np.ndarray | None = None,
+                     p_extra: np.ndarray | None = None) -> QuaternionFilterResult:
     """The plain Python version of :func:`_filter` (same steps, numpy quaternion helpers and
     matrices; slow — for the test that keeps the two equal)."""
     n = len(t)
@@ -455,6 +475,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     rest_time = 0.0
     steady_time = 0.0
     dist_time = 0.0
+    calm_time = 0.0
     wz = 0.0
     g_ref = c.gravity_mps2
     y = x0.copy()
@@ -485,14 +506,17 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         at_rest = rest_time >= c.rest_min_s
         out.rest[k] = at_rest
         wz += ald * (quat.rotate(quat.multiply(q_c, q_g), gyr[k] - b)[2] - wz)
-        off_g = (c.disturbance_mps2 > 0 and np.linalg.norm(rd) - g_ref > c.disturbance_mps2
-                 and abs(wz) > c.turn_rate_rad_s)
+        h = 0.5 if dist_time > 0.0 else 1.0
+        off_g = (c.disturbance_mps2 > 0 and np.linalg.norm(rd) - g_ref > h * c.disturbance_mps2
+                 and abs(wz) > h * c.turn_rate_rad_s)
         out.turning[k] = off_g
         if off_g and dist_time == 0.0:
             snap = (s1.copy(), s2.copy(), y.copy())
         window = (c.disturbance_min_s, c.disturbance_min_s + c.disturbance_max_s)
         was = window[0] <= dist_time <= window[1]
-        dist_time = dist_time + dt if off_g else 0.0
+        calm_time = 0.0 if off_g else calm_time + dt
+        dist_time = dist_time + dt if off_g or (dist_time > 0 and calm_time <
+                                                 c.disturbance_grace_s) else 0.0
         disturbed = window[0] <= dist_time <= window[1]
         if disturbed and not was:
             s1, s2, y = snap[0].copy(), snap[1].copy(), snap[2].copy()
@@ -520,7 +544,8 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                         np.array([half, corr[0] / 2, corr[1] / 2, 0.0]), q_c))
         if estimate and dt > 0:
             grow = np.diag(P) < c.bias_p0
-            P = P + np.diag(np.where(grow, c.bias_v_per_s * dt, 0.0))
+            extra = 0.0 if p_extra is None else p_extra[k]
+            P = P + np.diag(np.where(grow, c.bias_v_per_s * dt + extra, 0.0))
             H = W = e = None
             if at_rest:
                 H, W, e = np.eye(3), np.full(3, c.w_rest), rg - b
@@ -555,6 +580,25 @@ def _butter(tau: float, t: np.ndarray) -> tuple[float, float, float, float, floa
     return (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
 
 
+def temperature_variance(temp: np.ndarray | None, t: np.ndarray,
+                         settings: QuaternionFilterSettings = DEFAULT_QUATERNION) -> np.ndarray:
+    """The bias variance each sample adds for the temperature change since the last one
+    ((rad/s)², N): tempco²·|ΔT|·1 °C on the causally low-passed temperature; zeros without a
+    temperature."""
+    n = len(t)
+    if temp is None or settings.bias_tempco_dps_per_c <= 0 or n < 2 \
+            or not np.all(np.isfinite(temp)):
+        return np.zeros(n)
+    from scipy import signal
+
+    dt = float(np.median(np.diff(t)))
+    al = dt / (settings.temperature_tau_s + dt)
+    temp = np.asarray(temp, float)
+    lp, _ = signal.lfilter([al], [1.0, al - 1.0], temp, zi=[(1.0 - al) * temp[0]])
+    dtemp = np.abs(np.diff(lp, prepend=lp[0]))
+    return math.radians(settings.bias_tempco_dps_per_c) ** 2 * dtemp
+
+
 def initial_variance(settings: QuaternionFilterSettings, b0_sigma: np.ndarray | None):
     """The starting bias variances: the alignment's σ² when given, else the prior's."""
     if b0_sigma is None:
@@ -565,10 +609,12 @@ def initial_variance(settings: QuaternionFilterSettings, b0_sigma: np.ndarray | 
 def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,
                           settings: QuaternionFilterSettings = DEFAULT_QUATERNION,
                           b0: np.ndarray | None = None, b0_sigma: np.ndarray | None = None,
-                          bias: np.ndarray | None = None) -> QuaternionFilterResult:
+                          bias: np.ndarray | None = None,
+                          temp: np.ndarray | None = None) -> QuaternionFilterResult:
     """Attitude, bias and its σ, rest flags. ``q0``: start attitude; ``b0`` and ``b0_sigma``
     (rad/s): the initial bias and its 1σ (default: zero and the settings' prior σ); ``bias``
-    (N×3): a known bias trajectory to use instead of estimating it."""
+    (N×3): a known bias trajectory to use instead of estimating it; ``temp`` (N, °C): the
+    sensor's temperature, whose changes open the bias estimate (:func:`temperature_variance`)."""
     n = len(t)
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
                                  np.zeros(n, np.bool_), np.zeros(n, np.bool_))
@@ -577,7 +623,7 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     t = np.ascontiguousarray(t, float)
     coef = QuaternionCoefficients.from_settings(settings, t)
     _filter(np.ascontiguousarray(gyro, float), np.ascontiguousarray(accel, float), t,
-            coef.as_array(), np.asarray(q0, float),
+            temperature_variance(temp, t, settings), coef.as_array(), np.asarray(q0, float),
             np.zeros(3) if b0 is None else np.asarray(b0, float),
             initial_variance(settings, b0_sigma),
             np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),

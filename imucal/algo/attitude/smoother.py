@@ -69,7 +69,7 @@ def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
-                 s: SmootherSettings = DEFAULT_SMOOTHER
+                 s: SmootherSettings = DEFAULT_SMOOTHER, temp: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bias trajectory (N×3) and its 1σ (N×3), rad/s: the forward and backward Kalman bias
     estimates combined by inverse variance; and the turns to leave out (N, either pass)."""
@@ -77,11 +77,12 @@ def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
         return np.zeros((len(t), 3)), np.full((len(t), 3), np.inf), np.zeros(len(t), bool)
     b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
     fwd = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
-                                s0)
+                                s0, temp=temp)
     gr, tr = _reverse(gyro, t)
     ar = accel[::-1]
     b1, s1 = still_start(gr, ar, rate_hz) or (None, None)
-    bwd = run_quaternion_filter(gr, ar, tr, initial_attitude(ar, rate_hz), s.bias, b1, s1)
+    bwd = run_quaternion_filter(gr, ar, tr, initial_attitude(ar, rate_hz), s.bias, b1, s1,
+                                temp=None if temp is None else np.asarray(temp)[::-1])
     # the backward pass's bias at reversed sample j belongs to the step that ends at k = N−1−j,
     # whose reading is sample k+1: shift back by one, and turn the sign
     bb = -np.vstack([bwd.bias[::-1][1:], bwd.bias[:1]])
@@ -123,13 +124,14 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
 
 def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
            settings: SmootherSettings = DEFAULT_SMOOTHER,
-           with_sigma: bool = False):
+           with_sigma: bool = False, temp: np.ndarray | None = None):
     """Offline attitude (N×4) and the gyro bias trajectory used (N×3, rad/s); with
-    ``with_sigma`` also the bias' 1σ (N×3, rad/s)."""
+    ``with_sigma`` also the bias' 1σ (N×3, rad/s). ``temp`` (N, °C): the sensor's
+    temperature (its changes open the bias estimate)."""
     gyro = np.asarray(gyro, float)
     accel = np.asarray(accel, float)
     t = np.asarray(t, float)
-    bias, sigma, turns = offline_bias(gyro, accel, t, rate_hz, settings)
+    bias, sigma, turns = offline_bias(gyro, accel, t, rate_hz, settings, temp)
     q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s, turns)
     if settings.weight_fb > 0:
         q_fb = forward_backward(gyro, accel, t, rate_hz, bias, settings.tau_s)
