@@ -441,3 +441,15 @@ def test_capture_cli_guided_warm_up(tmp_path):
                    "-o", out)
     assert "span" in proc.stdout and out.exists()
     assert math.isfinite(load_imu(out).temp.mean())
+
+
+def test_preflight_keeps_the_temperature_model(exported, held_out, tmp_path):
+    paths, _ = exported
+    out = tmp_path / "pre.json"
+    run_cli("calibrate", held_out, "--method", "preflight", "--calibration", paths["cal"],
+            "-o", out)
+    before, after = json.loads(paths["cal"].read_text()), json.loads(out.read_text())
+    assert after["temperature_model"]["gyro"] == {
+        "coefficients": before["temperature_model"]["gyro"]["coefficients"]}
+    assert after["reference_temperature_c"] == before["reference_temperature_c"]
+    assert after["gyro"]["bias"] != before["gyro"]["bias"]

@@ -6,7 +6,7 @@ before take-off (motors idling allowed), giving a calibration file whose gyro bi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -54,7 +54,9 @@ class PreflightResult:
         b = self.base
         if b is None:
             return Calibration(np.zeros(3), np.eye(3), self.bias, np.eye(3), G0)
-        return Calibration(b.accel_bias, b.accel_matrix, self.bias, b.gyro_matrix, b.gravity)
+        # the base's temperature model (and its reference temperature) stay: the samples were
+        # corrected with it, so the new bias holds at that reference temperature
+        return replace(b, gyro_bias=self.bias, details=None)
 
     def to_json(self) -> dict[str, Any]:
         obj = to_json(self.calibration())
