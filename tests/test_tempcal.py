@@ -453,3 +453,12 @@ def test_preflight_keeps_the_temperature_model(exported, held_out, tmp_path):
         "coefficients": before["temperature_model"]["gyro"]["coefficients"]}
     assert after["reference_temperature_c"] == before["reference_temperature_c"]
     assert after["gyro"]["bias"] != before["gyro"]["bias"]
+
+
+def test_report_of_a_warm_up_shows_the_temperature_model(held_out, tmp_path):
+    out = tmp_path / "r.html"
+    run_cli("report", held_out, "-o", out, "--summary", tmp_path / "s.csv")
+    html = out.read_text()
+    assert "<h2>Temperature calibration</h2>" in html and "after correction" in html
+    rows = (tmp_path / "s.csv").read_text()
+    assert "tempcal,gyro_spread_after,x" in rows
