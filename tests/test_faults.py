@@ -537,3 +537,83 @@ def test_analysis_runs_with_unwritable_site_and_home(tmp_path):
     proc = run(code)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert int(proc.stdout.strip()) > 0
+
+
+# ----------------------------------------------------------------------------- 6, 7, 9: bounds
+def _cal(**over) -> dict:
+    d = {"format": "imucal-calibration/1", "gravity": 9.81,
+         "accel": {"bias": [0.01, 0, 0], "matrix": np.eye(3).tolist()},
+         "gyro": {"bias": [0.001, 0, 0], "matrix": np.eye(3).tolist()}}
+    for k, v in over.items():
+        if "." in k:
+            a, b = k.split(".")
+            d[a][b] = v
+        else:
+            d[k] = v
+    return d
+
+
+@pytest.mark.parametrize("content,needle", [
+    (_cal(**{"accel.matrix": (np.eye(3) * 1e200).tolist()}), "scales by"),
+    (_cal(**{"gyro.matrix": (-np.eye(3)).tolist()}), "mirrors the axes"),
+    (_cal(**{"accel.bias": [100.0, 0, 0]}), "accel bias 100"),
+    (_cal(gravity=-9.8), "is not g on Earth"),
+    (_cal(gravity="abc"), "not a number"),
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    (None, "is not a file"),
+])
+def test_absurd_calibration_files_are_refused(content, needle, tmp_path, capsys):
+    import json
+
+    from imucal.io.calibration_file import read_calibration
+
+    p = tmp_path / "cal.json"
+    if content is None:
+        p.mkdir()
+    else:
+        p.write_text(content if isinstance(content, str) else json.dumps(content))
+    with pytest.raises(ImucalError, match=needle):
+        read_calibration(p)
+    assert read_calibration(_write_json(tmp_path / "ok.json", _cal())).gravity == 9.81
+
+
+def _write_json(p: Path, obj) -> Path:
+    import json
+
+    p.write_text(json.dumps(obj))
+    return p
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("simulate", "static", "-o", "{D}/z.mcap", "--duration", "1e12"), "604800 s (7 days)"),
+    (("simulate", "static", "-o", "{D}/z.mcap", "--duration", "nan"), "must be positive"),
+    (("simulate", "static", "-o", "{D}/z.mcap", "--rate", "0"), "between 4 and 1000 Hz"),
+    (("simulate", "multi-position", "-o", "{D}/z.mcap", "--poses", "0"), "at least 1"),
+    (("simulate", "static", "-o", "{D}/z.mcap", "--gaps", "-1"), "cannot be negative"),
+    (("sweep", "{S}", "--gains", "0:1:1e-9"), "at most 1000 are swept"),
+    (("sweep", "{S}", "--gains", ""), "the range is empty"),
+    (("fuse", "{S}", "--method", "smoother", "--tau", "0"), "--tau"),
+    (("drift", "{S}", "--clip", "nan"), "--clip"),
+    (("calibrate", "{S}", "--window", "0"), "--window"),
+    (("calibrate", "{S}", "--min-poses", "-1"), "--min-poses"),
+    (("calibrate", "{S}", "--samples-per-pose", "-1"), "--samples-per-pose"),
+    (("fuse", "{ONE}"), "at least 2 are needed"),
+    (("calibrate", "{ONE}"), "at least 2 are needed"),
+    (("report", "{ONE}", "-o", "{D}/r.html"), "at least 2 are needed"),
+    (("fuse", "{HUGE}"), "beyond anything an MPU-6050 measures"),
+    (("info", "{HUGE}"), "beyond anything an MPU-6050 measures"),
+    (("fuse", "{CSV}", "--accel-unit", "g"), "not about 1 g"),
+])
+def test_absurd_inputs_are_refused_with_the_bound(args, needle, small, tmp_path, capsys):
+    one = tmp_path / "one.csv"
+    one.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n")
+    huge = tmp_path / "huge.csv"
+    huge.write_text("t,ax,ay,az,gx,gy,gz\n" + "".join(f"{i / 100},1e300,0,0,0,0,0\n"
+                                                     for i in range(300)))
+    csv = tmp_path / "s.csv"
+    csv.write_text("t,ax,ay,az,gx,gy,gz\n" + "".join(f"{i / 100},0.1,0,9.8,0,0,0\n"
+                                                   for i in range(300)))
+    argv = [a.format(D=tmp_path, S=small, ONE=one, HUGE=huge, CSV=csv) for a in args]
+    code, _, err = cli(capsys, *argv)
+    assert code == 2 and needle in err and err.count("\n") == 1, err
+    assert not (tmp_path / "z.mcap").exists() and not (tmp_path / "r.html").exists()

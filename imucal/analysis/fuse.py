@@ -186,19 +186,36 @@ def inflight_drift(q: np.ndarray, gyro: np.ndarray, t: np.ndarray, window_s: flo
 
 
 # ------------------------------------------------------------------------------ sweeps
+MAX_SWEEP_VALUES = 1000
+"""A sweep runs the filter once per value: more than this is a typo (a step of 1e-9)."""
+
+
 def parse_range(text: str) -> np.ndarray:
-    """"start:stop:step" (inclusive stop) or a comma list."""
+    """"start:stop:step" (inclusive stop) or a comma list; finite values, 1 to
+    ``MAX_SWEEP_VALUES`` of them."""
     try:
         if ":" in text:
             a, b, c = (float(x) for x in text.split(":"))
-            if c <= 0 or b < a:
+            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)) or c <= 0 \
+                    or b < a:
                 raise ValueError
             n = int(math.floor((b - a) / c + 1e-9)) + 1
+            if n > MAX_SWEEP_VALUES:
+                raise ImucalError(f"the range {text!r} has {n:,} values; at most "
+                                  f"{MAX_SWEEP_VALUES} are swept (use a larger step)")
             return np.round(a + c * np.arange(n), 12)
-        return np.array([float(x) for x in text.split(",") if x.strip()])
+        values = np.array([float(x) for x in text.split(",") if x.strip()])
+        if not np.all(np.isfinite(values)):
+            raise ValueError
     except ValueError:
         raise ImucalError(f"cannot read the range {text!r}: use start:stop:step (e.g. 0:1:0.05) "
-                          "or a comma list") from None
+                          "or a comma list of numbers") from None
+    if len(values) == 0:
+        raise ImucalError("the range is empty: give start:stop:step (e.g. 0:1:0.05) or a comma "
+                          "list of numbers")
+    if len(values) > MAX_SWEEP_VALUES:
+        raise ImucalError(f"{len(values):,} values; at most {MAX_SWEEP_VALUES} are swept")
+    return values
 
 
 def quasi_static(data: ImuData, min_s: float = 0.5) -> np.ndarray:

@@ -211,10 +211,18 @@ def read_calibration_json(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.exists():
         raise ImucalError(f"{path}: no such calibration file")
+    if not path.is_file():
+        raise ImucalError(f"{path}: is not a file (a directory?); give the calibration .json "
+                          "that `imucal calibrate -o` wrote")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise ImucalError(f"{path.name}: {path.stat().st_size:,} bytes is not a calibration "
+                          f"file (they are a few kB; at most {MAX_FILE_BYTES:,} bytes are read)")
     try:
         d = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ImucalError(f"{path.name}: not valid JSON ({exc.args[0] if exc.args else exc})") from None
+    except RecursionError:
+        raise ImucalError(f"{path.name}: nested too deeply to be a calibration file") from None
     _check_format(d, path.name)
     return d
 
@@ -273,6 +281,41 @@ def _temperature_model(d: dict, where: str, ref: float | None) -> TemperatureCor
     return TemperatureCorrection(models["accel"], models["gyro"], ref)
 
 
+MAX_FILE_BYTES = 10_000_000
+GRAVITY_RANGE_MPS2 = (9.7, 9.9)
+"""g anywhere on the Earth's surface (9.78–9.83 m/s²), with a margin."""
+MAX_ACCEL_BIAS_MPS2 = 0.5 * mpu6050.G0
+MAX_GYRO_BIAS_RADS = float(np.radians(50.0))
+"""Zero-offsets far beyond the MPU-6050's datasheet tolerances (±80–150 mg, ±20 deg/s)."""
+MATRIX_GAIN_RANGE = (0.5, 2.0)
+"""Singular values of a calibration matrix: scale errors are a few per cent, not factors."""
+
+
+def check_plausible(cal: Calibration, where: str) -> None:
+    """Refuse calibrations no MPU-6050 needs: applied, they would turn data into nonsense."""
+    lo, hi = GRAVITY_RANGE_MPS2
+    if not lo <= cal.gravity <= hi:
+        raise ImucalError(f"{where}: \"gravity\" {cal.gravity:g} m/s² is not g on Earth "
+                          f"({lo:g}–{hi:g} m/s²)")
+    for name, bias, limit, unit in (("accel", cal.accel_bias, MAX_ACCEL_BIAS_MPS2, "m/s²"),
+                                    ("gyro", cal.gyro_bias, MAX_GYRO_BIAS_RADS, "rad/s")):
+        if np.max(np.abs(bias)) > limit:
+            raise ImucalError(f"{where}: the {name} bias {np.max(np.abs(bias)):.4g} {unit} is "
+                              f"beyond any MPU-6050's (at most {limit:.3g} {unit}); the file is "
+                              "wrong or in other units")
+    for name, m in (("accel", cal.accel_matrix), ("gyro", cal.gyro_matrix)):
+        sv = np.linalg.svd(m, compute_uv=False)
+        lo, hi = MATRIX_GAIN_RANGE
+        if sv.min() < lo or sv.max() > hi:
+            raise ImucalError(f"{where}: the {name} matrix scales by {sv.min():.3g}–"
+                              f"{sv.max():.3g}, not the few per cent of a calibration (allowed "
+                              f"{lo:g}–{hi:g})")
+        if np.linalg.det(m) <= 0:
+            raise ImucalError(f"{where}: the {name} matrix mirrors the axes (determinant "
+                              f"{np.linalg.det(m):.3g} ≤ 0); a calibration only scales and "
+                              "aligns them")
+
+
 def from_json(d: Any, where: str = "calibration") -> Calibration:
     """The calibration in a calibration file object, validated (``where`` names it in errors)."""
     _check_format(d, where)
@@ -292,6 +335,7 @@ def from_json(d: Any, where: str = "calibration") -> Calibration:
         temperature=_temperature_model(d, where, reference_temperature(d)),
         reference_temperature_c=reference_temperature(d),
     )
+    check_plausible(cal, where)  # before the determinant: a 1e200 matrix overflows it
     for name, m in (("accel", cal.accel_matrix), ("gyro", cal.gyro_matrix)):
         if abs(np.linalg.det(m)) < 1e-6:
             raise ImucalError(f"{where}: the {name} matrix is singular")

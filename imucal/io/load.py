@@ -60,5 +60,48 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
         data.notes.extend(str(w.message) for w in caught)
         if session.samples == 0:
             raise ImucalError(f"{path.name}: the session holds no samples")
-        return data, session
-    return read_imu_csv(path, units), None
+        return _enough(data, path), session
+    return plausible_csv(_enough(read_imu_csv(path, units), path), path, units), None
+
+
+MIN_SAMPLES = 2
+"""Fewer samples have no sample rate: nothing can be analysed."""
+ACCEL_LIMIT_G = 32.0
+GYRO_LIMIT_DPS = 4000.0
+"""Twice the MPU-6050's widest ranges (±16 g, ±2000 deg/s): a calibrated reading may exceed a
+range a little, a value beyond these was never measured by the chip."""
+
+
+def _enough(data: ImuData, path: Path) -> ImuData:
+    if data.n < MIN_SAMPLES:
+        raise ImucalError(f"{path.name}: {data.n} sample(s): at least {MIN_SAMPLES} are needed "
+                          "(a sample rate needs two)")
+    return data
+
+
+def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
+    """Refuse CSV values no MPU-6050 produces, and an accelerometer that does not read about
+    one g: both mean the unit options do not match the file (docs/conventions.md §3.1)."""
+    import numpy as np
+
+    from imucal.mpu6050 import G0
+
+    u = units or CsvUnits()
+    for name, values, limit, unit in (("accel", data.accel, ACCEL_LIMIT_G * G0, "m/s²"),
+                                      ("gyro", data.gyro, np.radians(GYRO_LIMIT_DPS), "rad/s")):
+        peak = float(np.max(np.abs(values)))
+        if peak > limit:
+            opt = (f"--accel-unit {u.accel_unit}" if name == "accel"
+                   else f"--gyro-unit {u.gyro_unit}")
+            raise ImucalError(
+                f"{path.name}: {name} reaches {peak:.4g} {unit}, beyond anything an MPU-6050 "
+                f"measures (±{ACCEL_LIMIT_G / 2:g} g, ±{GYRO_LIMIT_DPS / 2:g} deg/s): check "
+                f"{opt} and the ranges")
+    norm = float(np.median(np.linalg.norm(data.accel, axis=1))) / G0
+    if not 0.3 <= norm <= 3.0:
+        hint = (f"--accel-range {u.accel_range}" if u.accel_unit == "counts"
+                else f"--accel-unit {u.accel_unit}")
+        raise ImucalError(
+            f"{path.name}: the accelerometer's median magnitude is {norm:.3g} g, not about 1 g "
+            f"(gravity): the file's unit does not match {hint}")
+    return data

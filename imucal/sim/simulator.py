@@ -56,6 +56,13 @@ _DEFAULT_WARMUP_C = {"static": 0.0, "drone": 6.0, "preflight": 6.0}
 """Self-heating after power-up, °C, where it is not 1.5 (motors and ESCs warm a drone's IMU)."""
 
 
+MAX_DURATION_S = 7 * 86400.0
+MAX_SAMPLES = 200_000_000
+"""At most 200 M samples (≈ 11 GB on disk): larger is a typo, not a simulation."""
+MAX_POSES = 1000
+MAX_GAPS = 100_000
+
+
 @dataclass(frozen=True)
 class WarmupSettings:
     """The warm-up scenario: a still sensor whose temperature rises from ``start_c`` to
@@ -158,6 +165,23 @@ class SimSettings:
                 w.tau_s is not None and not w.tau_s > 0)):
             raise ImucalError("warm-up: the start and end temperatures must differ, the time "
                               "constant be positive and the run number not negative")
+        self._check_size()
+
+    def _check_size(self) -> None:
+        """Bounds that keep a typo from filling the disk (issue 18): say what the bound is."""
+        if self.duration_s is not None and self.duration_s > MAX_DURATION_S:
+            raise ImucalError(f"the simulated duration {self.duration_s:g} s is longer than "
+                              f"{MAX_DURATION_S:g} s (7 days); simulate less")
+        rate = self.rate_hz if self.rate_hz is not None else 1000.0
+        for what, value, limit in (("poses", self.poses, MAX_POSES),
+                                   ("samples per pose", self.samples_per_pose,
+                                    MAX_SAMPLES // 50),
+                                   ("gaps", self.gaps, MAX_GAPS)):
+            if value is not None and value > limit:
+                raise ImucalError(f"{value:,} {what} is more than {limit:,}; simulate fewer")
+        if self.duration_s is not None and self.duration_s * rate > MAX_SAMPLES:
+            raise ImucalError(f"{self.duration_s:g} s at {rate:g} Hz is more than "
+                              f"{MAX_SAMPLES:,} samples; simulate less (or a lower --rate)")
 
 
 DEFAULT_SIM = SimSettings()
