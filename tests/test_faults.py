@@ -617,3 +617,89 @@ def test_absurd_inputs_are_refused_with_the_bound(args, needle, small, tmp_path,
     code, _, err = cli(capsys, *argv)
     assert code == 2 and needle in err and err.count("\n") == 1, err
     assert not (tmp_path / "z.mcap").exists() and not (tmp_path / "r.html").exists()
+
+
+# ----------------------------------------------------------------------------- 5: text serial
+class _TextPort:
+    """A serial port that delivers the given bytes in pieces, then nothing."""
+
+    def __init__(self, data: bytes, piece: int = 997) -> None:
+        self.data, self.pos, self.piece, self.timeout, self.port = data, 0, piece, 0.1, "fake"
+
+    @property
+    def in_waiting(self) -> int:
+        return min(self.piece, len(self.data) - self.pos)
+
+    def read(self, n: int) -> bytes:
+        out = self.data[self.pos:self.pos + max(n, 1)]
+        self.pos += len(out)
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+def _text_capture(lines: list[str]):
+    from imucal.device.sources import SerialTextSource
+
+    src = SerialTextSource(_TextPort("".join(lines).encode("latin-1")), 115200, 2, 250, 100.0)
+    chunks = []
+    while src.ser.in_waiting:
+        ch = src.read(0.0)
+        if ch is not None and len(ch.raw):
+            chunks.append(ch)
+    tail = src.flush()
+    if tail is not None:
+        chunks.append(tail)
+    raw = np.concatenate([c.raw for c in chunks])
+    counter = np.concatenate([c.counter for c in chunks]).astype(np.int64)
+    return raw, counter, src
+
+
+def _sent(n: int, seed: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    raw = rng.integers(-300, 300, (n, 7))
+    raw[:, 2] += 16384
+    raw[:, 3] = 2000
+    return raw
+
+
+def _line(r, seq: int | None = None) -> str:
+    vals = [*r[0:3], *r[4:7], r[3]]
+    return ("" if seq is None else f"{seq}\t") + "\t".join(str(int(v)) for v in vals) + "\r\n"
+
+
+def test_text_capture_refuses_what_it_cannot_trust():
+    sent = _sent(3000)
+    rng = np.random.default_rng(5)
+    lines = [_line(r) for r in sent]
+    corrupt = rng.choice(len(lines), 300, replace=False)
+    for i in corrupt:  # a digit or a separator garbled on the wire
+        b = bytearray(lines[i].encode())
+        j = int(rng.integers(0, len(b) - 2))
+        b[j] = int(rng.choice(list(b"0123456789\t -x")))
+        lines[i] = b.decode("latin-1")
+    for i in rng.choice(len(lines), 20, replace=False):  # a line with a field missing
+        lines[i] = "\t".join(lines[i].split("\t")[:6]) + "\r\n"
+    raw, counter, src = _text_capture(lines)
+    dropped = int(counter[-1] - counter[0] + 1 - len(counter))
+    assert dropped == src.bad_lines > 100  # every refused line is counted as a loss
+    # what is kept is the line sent under that number, or differs from it by less than a
+    # plausible step: a garbled low digit cannot be told from a real value without a CRC
+    error = np.abs(raw.astype(np.int64) - sent[counter]).max(axis=1)
+    assert np.count_nonzero(error >= src.SPIKE_COUNTS) <= 2, np.sort(error)[-5:]
+    assert np.count_nonzero(error) < len(corrupt) // 2
+
+
+def test_text_capture_uses_a_sequence_column_and_survives_mixed_layouts():
+    sent = _sent(500)
+    lines = [_line(r, seq=1000 + i) for i, r in enumerate(sent)]
+    del lines[100:110]  # ten lines lost on the wire
+    raw, counter, src = _text_capture(lines)
+    assert src.sequence and len(raw) == 490
+    assert np.array_equal(counter, np.r_[1000:1100, 1110:1500])
+    assert np.array_equal(raw, sent[counter - 1000])
+    mixed = [_line(r) for r in sent[:200]]
+    mixed[50:60] = ["\t".join(x.split("\t")[:6]) + "\r\n" for x in mixed[50:60]]  # 6 fields
+    raw, counter, src = _text_capture(mixed)  # used to die: "inhomogeneous" array
+    assert len(raw) == 190 and src.bad_lines == 10

@@ -181,9 +181,18 @@ def record(source, path: Path, duration: float | None = None,
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
     finally:
+        _drain(source, rec)
         source.close()
         rec.close()
     return rec.stats
+
+
+def _drain(source, rec: Recorder) -> None:
+    """What a source held back to judge against the next sample (text lines), at the end."""
+    tail = getattr(source, "flush", None)
+    ch = tail() if tail is not None else None
+    if ch is not None:
+        rec.add(ch)
 
 
 SIX = [("z up", (0, 0, 1)), ("z down", (0, 0, -1)), ("x up", (1, 0, 0)), ("x down", (-1, 0, 0)),
@@ -256,6 +265,7 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
     finally:
+        _drain(source, rec)
         source.close()
         rec.close()
     return rec.stats

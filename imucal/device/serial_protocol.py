@@ -271,21 +271,27 @@ def decode_reference(data: bytes) -> tuple[list[tuple[int, int, tuple]], list[tu
     return samples, other
 
 
-def parse_text_line(line: str) -> tuple[int, ...] | None:
+def parse_text_line(line: str, max_fields: int = 7) -> tuple[int, ...] | None:
     """6 or 7 integers separated by commas, tabs or spaces, optionally after a label such as
-    ``a/g:`` (i2cdevlib's MPU6050_raw example): ax ay az gx gy gz [temp]. None if not a sample."""
+    ``a/g:`` (i2cdevlib's MPU6050_raw example): ax ay az gx gy gz [temp] (``max_fields`` 8: a
+    sample number may come first). None if not a sample."""
     s = line.strip()
     if not s:
         return None
     if ":" in s:
         s = s.split(":", 1)[1]
     parts = s.replace(",", " ").replace("\t", " ").split()
-    if len(parts) not in (6, 7):
+    if not 6 <= len(parts) <= max_fields:
         return None
     try:
         vals = tuple(int(p) for p in parts)
     except ValueError:
         return None
-    if any(v < -32768 or v > 32767 for v in vals):
+    first = 1 if len(vals) == 8 else 0  # a sample number: any u32
+    if first and not 0 <= vals[0] < (1 << 32):
+        return None
+    if len(vals) == 7 and max_fields == 8 and 0 <= vals[0] < (1 << 32):
+        first = 1 if any(v < -32768 or v > 32767 for v in vals[:1]) else 0
+    if any(v < -32768 or v > 32767 for v in vals[first:]):
         return None
     return vals

@@ -147,7 +147,18 @@ class SerialBinarySource:
 
 class SerialTextSource:
     """Lines of 6 or 7 integers (ax ay az gx gy gz [temp]) from any sketch; the user states the
-    ranges and rate; counter and timestamps are the host's."""
+    ranges and rate; counter and timestamps are the host's.
+
+    Text carries no CRC, so what can be checked is checked (docs/serial-protocol.md): every line
+    has the field count the first lines had, every value is an int16, and a value that jumps
+    away from both its neighbours while they agree (a corrupted digit) is refused. A sketch that
+    prints its own sample number first (a column that counts up by one) has it used as the
+    counter, so lost lines are counted exactly. Every refused line is a loss: it advances the
+    counter, so it shows as dropped. `imucal info` marks such a session unverified."""
+
+    SPIKE_COUNTS = 4096
+    """A jump of 1/16 of the int16 span, away from both neighbours while they agree within half
+    of it, is not motion but a corrupted digit."""
 
     def __init__(self, port, baud: int, accel_range_g: int, gyro_range_dps: int,
                  rate_hz: float) -> None:
@@ -155,6 +166,16 @@ class SerialTextSource:
         self.n = 0
         self.partial = b""
         self.bad_lines = 0
+        self.layout: int | None = None
+        """Fields per line, fixed by the first lines."""
+        self.sequence: bool | None = None
+        """Whether the first field is the sketch's own sample number (decided on the first
+        lines)."""
+        self._start: list[tuple[int, tuple[int, ...]]] = []
+        self._held: tuple[int, tuple[int, ...]] | None = None
+        """The last line, waiting for the next one to judge it against both neighbours."""
+        self._prev: tuple[int, ...] | None = None
+        self._last_seq: int | None = None
         self.config = SensorConfig(accel_range_g=accel_range_g, gyro_range_dps=gyro_range_dps,
                                    dlpf_cfg=-1, smplrt_div=0, rate_hz=rate_hz,
                                    source="serial-text", host=_hostname(), start_time=_iso_now(),
@@ -168,29 +189,97 @@ class SerialTextSource:
             return None
         lines = (self.partial + data).split(b"\n")
         self.partial = lines.pop()
-        rows = []
+        bad0 = self.bad_lines
+        rows: list[tuple[int, tuple[int, ...]]] = []
         for ln in lines:
-            v = sp.parse_text_line(ln.decode("ascii", "replace"))
-            if v is None:
-                self.bad_lines += 1 if ln.strip() else 0
+            if not ln.strip():
                 continue
-            rows.append(v)
+            index = self.n  # every line received counts: a refused one is a loss
+            self.n += 1
+            v = sp.parse_text_line(ln.decode("ascii", "replace"), max_fields=8)
+            if v is None:
+                self.bad_lines += 1
+                continue
+            rows.extend(self._check(index, v))
+        events = []
+        if self.bad_lines > bad0:
+            events.append(f"{self.bad_lines} text line(s) refused so far (malformed or "
+                          "implausible); counted as dropped")
         if not rows:
-            return None
+            return Chunk(np.zeros((0, 7), np.int16), np.zeros(0, np.uint32),
+                         np.zeros(0, np.uint64), np.zeros(0, np.uint64), events) if events \
+                else None
+        return self._chunk(rows, events)
+
+    def _chunk(self, rows: list[tuple[int, tuple[int, ...]]], events: list[str]) -> Chunk:
         n = len(rows)
         raw = np.zeros((n, 7), np.int16)
-        a = np.array(rows, dtype=np.int64)
+        a = np.array([v for _, v in rows], dtype=np.int64)
         raw[:, 0:3] = a[:, 0:3]
         raw[:, 4:7] = a[:, 3:6]
         if a.shape[1] == 7:
             raw[:, 3] = a[:, 6]
         else:  # no temperature column: 25 °C
             raw[:, 3] = int(round((25.0 - mpu6050.TEMP_OFFSET_C) * mpu6050.TEMP_SENSITIVITY))
-        counter = np.arange(self.n, self.n + n, dtype=np.uint64).astype(np.uint32)
-        self.n += n
+        counter = np.array([c for c, _ in rows], dtype=np.uint64).astype(np.uint32)
         now = time.monotonic_ns()
         dev = np.full(n, (now - self.t0) // 1000, np.uint64)
-        return Chunk(raw, counter, dev, np.full(n, _now_ns(), np.uint64))
+        return Chunk(raw, counter, dev, np.full(n, _now_ns(), np.uint64), events)
+
+    def _check(self, index: int, v: tuple[int, ...]) -> list[tuple[int, tuple[int, ...]]]:
+        """Judge one parsed line; returns the lines that are now accepted (counter, values)."""
+        if self.layout is None:  # the first lines fix the layout
+            self._start.append((index, v))
+            counts = [len(x) for _, x in self._start]
+            if len(self._start) < 5:
+                return []
+            self.layout = max(set(counts), key=counts.count)
+            firsts = [x[0] for _, x in self._start if len(x) == self.layout]
+            self.sequence = self.layout in (7, 8) and len(firsts) >= 3 and all(
+                b - a == 1 for a, b in zip(firsts, firsts[1:], strict=False))
+            if not self.sequence and self.layout == 8:
+                self.layout = -1  # 8 fields without a sequence column: not a known layout
+            start, self._start = self._start, []
+            out = []
+            for i, x in start:
+                out.extend(self._check(i, x))
+            return out
+        if len(v) != self.layout:
+            self.bad_lines += 1
+            return []
+        if not self.sequence and any(x < -32768 or x > 32767 for x in v):
+            self.bad_lines += 1
+            return []
+        if self.sequence:
+            seq, v = v[0], v[1:]
+            if self._last_seq is not None and not 0 < seq - self._last_seq <= 10_000:
+                self.bad_lines += 1
+                return []
+            self._last_seq = seq
+            index = seq
+        out = []
+        held, self._held = self._held, (index, v)
+        if held is not None:
+            if self._spike(self._prev, held[1], v):
+                self.bad_lines += 1
+            else:
+                out.append(held)
+                self._prev = held[1]
+        return out
+
+    def _spike(self, prev, cur, nxt) -> bool:
+        if prev is None:
+            return False
+        t = self.SPIKE_COUNTS
+        return any(abs(c - p) > t and abs(c - q) > t and abs(p - q) <= t // 2
+                   for p, c, q in zip(prev, cur, nxt, strict=True))
+
+    def flush(self) -> Chunk | None:
+        """The last line, held back for the neighbour check: accepted at the end."""
+        if self._held is None:
+            return None
+        held, self._held = self._held, None
+        return self._chunk([held], [])
 
     def close(self) -> None:
         try:
