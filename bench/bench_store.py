@@ -1,14 +1,19 @@
-"""Session store benchmark: imucal's chunk reader against the mcap library and Parquet.
+"""Session store benchmark: imucal's chunk reader against np.load, the mcap library and Parquet.
 
-Builds a 10-million-sample session (simulated static MPU-6050 at 1 kHz, so the data compress
-like real data), then in fresh processes measures the load time and peak memory of:
-  imucal   read_session (chunks decompressed whole, records viewed with numpy)
-  mcap     the mcap library's iter_messages over the same file (no payload decoding)
-  parquet  pyarrow reading the same arrays from a Parquet file (to numpy)
-and the writer's throughput. Targets (issue 2): ≥ 50× faster than mcap, within 2× of parquet,
-peak memory ≤ 2× the decoded arrays, writing ≥ 1 M samples/s.
+Builds a session (simulated static MPU-6050 at 1 kHz, so the data compress like real data;
+10 M samples by default), then in fresh processes measures the load time and peak memory of:
+  imucal        read_session (every chunk CRC-checked, records copied once into the output)
+  imucal-nocrc  the same with the CRC check switched off (what the check costs)
+  npload        np.load of the same four arrays from .npy files (the floor: one copy from disk)
+  parquet       pyarrow reading the same arrays from a Parquet file (zstd) to numpy
+  mcap          the mcap library's iter_messages over the same file (no payload decoding)
+and, for each chunk compression (none, lz4, zstd levels), the writer's throughput, the file's
+size against the raw arrays, and the load time.
 
-    python bench/bench_store.py [--samples N] [--repeat R] [--skip-mcap]
+Targets: CRC-checked load within 10 % of the unchecked one (issue 18); load ≤ 2.5× np.load,
+file ≤ 0.7× the raw arrays, writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap.
+
+    python bench/bench_store.py [--samples N] [--repeat R] [--skip-mcap] [--levels 1,3,6]
 Needs pyarrow (pip install '.[bench]').
 """
 
@@ -29,8 +34,7 @@ from _measure import reset_peak, rss_kib  # noqa: E402
 WORK = Path(__file__).resolve().parent / "_work"
 
 
-def build(n: int, path: Path, parquet: Path) -> dict:
-    from imucal.session.writer import SessionWriter
+def arrays_of(n: int) -> tuple[dict, object]:
     from imucal.sim.simulator import SimSettings, simulate
 
     sim = simulate(SimSettings(scenario="static", seed=1, rate_hz=1000.0, duration_s=n / 990.0 + 5))
@@ -42,25 +46,43 @@ def build(n: int, path: Path, parquet: Path) -> dict:
         got += len(b.raw)
         if got >= n:
             break
-    arrays = {k: np.concatenate(v)[:n] for k, v in parts.items()}
+    return {k: np.concatenate(v)[:n] for k, v in parts.items()}, sim.config
+
+
+def write(path: Path, arrays: dict, config, compression: str, level: int | None) -> float:
+    """Write a session; returns seconds."""
+    from imucal.session import records as mr
+    from imucal.session.writer import SessionWriter
+
+    n = len(arrays["raw"])
+    if level is not None:
+        mr.ZSTD_LEVEL = level
     t0 = time.perf_counter()
-    with SessionWriter(path, sim.config) as w:
+    with SessionWriter(path, config, compression=compression) as w:
         step = 1_000_000
         for i in range(0, n, step):
             s = slice(i, i + step)
             w.write_samples(arrays["raw"][s], arrays["counter"][s], arrays["device_time_us"][s],
                             arrays["log_time_ns"][s])
-    write_s = time.perf_counter() - t0
+    return time.perf_counter() - t0
+
+
+def build(n: int, path: Path, parquet: Path, npdir: Path) -> tuple[dict, dict, object]:
+    arrays, config = arrays_of(n)
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     cols = {f"raw{i}": arrays["raw"][:, i] for i in range(7)}
     cols.update(counter=arrays["counter"], device_time_us=arrays["device_time_us"],
                 log_time_ns=arrays["log_time_ns"])
-    pq.write_table(pa.table(cols), parquet)
+    pq.write_table(pa.table(cols), parquet, compression="zstd")
+    npdir.mkdir(exist_ok=True)
+    for k, v in arrays.items():
+        np.save(npdir / f"{k}.npy", v)
     decoded = sum(a.nbytes for a in arrays.values())
-    return {"write_s": write_s, "decoded_bytes": decoded, "file_bytes": path.stat().st_size,
-            "parquet_bytes": parquet.stat().st_size}
+    write_s = write(path, arrays, config, "lz4", None)
+    return ({"write_s": write_s, "decoded_bytes": decoded, "file_bytes": path.stat().st_size,
+             "parquet_bytes": parquet.stat().st_size}, arrays, config)
 
 
 CHILD = {
@@ -69,6 +91,22 @@ from imucal.session.reader import read_session
 def run(p, pq):
     s = read_session(p)
     return s.samples
+""",
+    "imucal-nocrc": """
+from imucal.session import reader
+from imucal.session.reader import read_session
+reader._CHECK_CRC = False
+def run(p, pq):
+    s = read_session(p)
+    return s.samples
+""",
+    "npload": """
+import numpy as np
+from pathlib import Path
+def run(p, pq):
+    d = Path(pq).with_suffix('.npy.d')
+    a = {k: np.load(d / f'{k}.npy') for k in ('raw', 'counter', 'device_time_us', 'log_time_ns')}
+    return len(a['counter'])
 """,
     "mcap": """
 from mcap.reader import make_reader
@@ -116,6 +154,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=10_000_000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--skip-mcap", action="store_true", help="skip the slow mcap iteration")
+    ap.add_argument("--levels", default="1,3,6", help="zstd levels to measure")
     ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
@@ -123,25 +162,51 @@ def main() -> None:
         child(kind, path, parquet, int(repeat))
         return
     WORK.mkdir(exist_ok=True)
-    path, parquet = WORK / f"store_{a.samples}.mcap", WORK / f"store_{a.samples}.parquet"
-    b = build(a.samples, path, parquet)
     n = a.samples
-    print(f"session: {n:,} samples, {b['file_bytes'] / 1e6:.0f} MB (lz4), parquet "
-          f"{b['parquet_bytes'] / 1e6:.0f} MB; decoded arrays {b['decoded_bytes'] / 1e6:.0f} MB")
-    print(f"write: {n / b['write_s'] / 1e6:.2f} M samples/s (target ≥ 1)")
-    res = {k: measure(k, path, parquet, a.repeat) for k in ("imucal", "parquet")}
+    path, parquet = WORK / f"store_{n}.mcap", WORK / f"store_{n}.parquet"
+    b, arrays, config = build(n, path, parquet, parquet.with_suffix(".npy.d"))
+    raw_b = b["decoded_bytes"]
+    print(f"session: {n:,} samples, {b['file_bytes'] / 1e6:.0f} MB (lz4), parquet (zstd) "
+          f"{b['parquet_bytes'] / 1e6:.0f} MB = {b['parquet_bytes'] / raw_b:.2f}× the raw arrays "
+          f"({raw_b / 1e6:.0f} MB)")
+    # CRC cost and the copies, interleaved so that machine load hits both alike
+    kinds = ["imucal", "imucal-nocrc", "npload", "parquet"]
+    res: dict[str, list] = {k: [] for k in kinds}
+    for _ in range(2):
+        for k in kinds:
+            res[k].append(measure(k, path, parquet, a.repeat))
+    best = {k: min(r["best_s"] for r in v) for k, v in res.items()}
+    for k, v in res.items():
+        assert v[0]["n"] == n, (k, v[0]["n"])
+        print(f"{k:13s} load best {best[k]:.3f} s, peak extra memory "
+              f"{v[0]['peak_extra_bytes'] / 1e6:.0f} MB ({v[0]['peak_extra_bytes'] / raw_b:.2f}× "
+              "decoded)")
+    print(f"CRC-checked vs unchecked load: {best['imucal'] / best['imucal-nocrc']:.3f}× "
+          "(target ≤ 1.10)")
+    print(f"imucal vs np.load: {best['imucal'] / best['npload']:.2f}× the time (target ≤ 2.5)")
+    print(f"imucal vs parquet: {best['imucal'] / best['parquet']:.2f}× the time")
     if not a.skip_mcap:
-        res["mcap"] = measure("mcap", path, parquet, 1)
-    for k, r in res.items():
-        assert r["n"] == n, (k, r["n"])
-        print(f"{k:8s} load best {r['best_s']:.3f} s (median {r['median_s']:.3f} s), "
-              f"peak extra memory {r['peak_extra_bytes'] / 1e6:.0f} MB "
-              f"({r['peak_extra_bytes'] / b['decoded_bytes']:.2f}× decoded)")
-    im = res["imucal"]["median_s"]
-    print(f"imucal vs parquet: {im / res['parquet']['median_s']:.2f}× the time (target ≤ 2)")
-    if "mcap" in res:
-        print(f"imucal vs mcap iter_messages: {res['mcap']['best_s'] / im:.0f}× faster "
+        m = measure("mcap", path, parquet, 1)
+        print(f"imucal vs mcap iter_messages: {m['best_s'] / best['imucal']:.0f}× faster "
               "(target ≥ 50)")
+    # chunk compression: size, write and read speed
+    print("compression   file/raw  write M samples/s  load s   (targets: ≤ 0.70, ≥ 1.0)")
+    levels = [int(x) for x in a.levels.split(",") if x.strip()]
+    from imucal.session import records as mr
+
+    default_level = mr.ZSTD_LEVEL
+    for comp, level in [("", None), ("lz4", None)] + [("zstd", lv) for lv in levels]:
+        p = WORK / f"store_{n}_{comp or 'none'}{level or ''}.mcap"
+        ws = write(p, arrays, config, comp, level)
+        r = measure("imucal", p, parquet, max(1, a.repeat // 2))
+        name = comp or "none" if level is None else f"zstd-{level}"
+        print(f"{name:12s}  {p.stat().st_size / raw_b:7.3f}  {n / ws / 1e6:17.2f}  "
+              f"{r['best_s']:6.3f}")
+        p.unlink()
+    mr.ZSTD_LEVEL = default_level
+    records = 61 * n
+    print(f"(message index records alone are 16 B per sample = {16 * n / raw_b:.2f}× the raw "
+          f"arrays; uncompressed records {records / raw_b:.2f}×)")
 
 
 if __name__ == "__main__":

@@ -352,7 +352,7 @@ class _Reader:
             raise _Corrupt(f"chunk does not decompress ({exc})") from None
         if len(data) != ch.uncompressed_size:
             raise _Corrupt("chunk is shorter than it declares")
-        if ch.crc and zlib.crc32(data) != ch.crc:
+        if _CHECK_CRC and ch.crc and mr.crc32(data) != ch.crc:
             raise _Corrupt("chunk fails its CRC check")
         self.compressions.add(ch.compression)
         return data
@@ -463,6 +463,8 @@ _CHUNK_NAME = mr.RECORD_HEADER_SIZE + 8 + 8 + 8 + 4 + 4
 time, uncompressed size, CRC and the name's length."""
 _CHUNK_LEN = struct.Struct("<Q16xQ4xI")
 """From a chunk record's byte 1: record length, uncompressed size, compression name length."""
+_CHECK_CRC = True
+"""Always on; bench/bench_store.py turns it off to measure what the check costs."""
 _WORKERS = 2
 _AHEAD = 4
 """Chunks decompressed ahead of the one being copied out (bounds the memory in flight)."""

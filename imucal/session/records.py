@@ -145,7 +145,30 @@ def footer(summary_start: int, summary_offset_start: int, crc: int = 0) -> bytes
     return record(OP_FOOTER, struct.pack("<QQI", summary_start, summary_offset_start, crc))
 
 
+# ----------------------------------------------------------------------------- checksums
+def _crc32_impl():
+    """CRC-32 (the IEEE/zlib polynomial MCAP uses): fastcrc's carry-less-multiply version runs
+    at ~10 GB/s where zlib's runs at 1–2 GB/s, which keeps checking every chunk on every read
+    within a few per cent of the load time (bench/bench_store.py); zlib if it is missing."""
+    try:
+        from fastcrc import crc32 as fast
+    except ImportError:  # pragma: no cover - fastcrc is a dependency
+        import zlib
+
+        return zlib.crc32
+    return fast.iso_hdlc
+
+
+crc32 = _crc32_impl()
+"""CRC-32 of a bytes-like object (equal to ``zlib.crc32``)."""
+
+
 # ----------------------------------------------------------------------------- compression
+ZSTD_LEVEL = 1
+"""zstd level of written chunks: higher levels are 2–10× slower to write and, on these
+fixed-size records, no smaller (bench/bench_store.py measures them)."""
+
+
 def compress(data: bytes, compression: str) -> bytes:
     if compression == "":
         return data
@@ -156,7 +179,7 @@ def compress(data: bytes, compression: str) -> bytes:
     if compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdCompressor(level=1).compress(data)
+        return zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(data)
     raise ValueError(f"unknown compression {compression!r}")
 
 

@@ -290,7 +290,7 @@ class SessionWriter:
         """One chunk of one channel's records, then its MessageIndex record (each message's
         log time and offset in the chunk), as indexed readers such as rosbags expect."""
         comp = mr.compress(data, self.compression)
-        head, _ = mr.chunk(start_ns, end_ns, len(data), zlib.crc32(data), self.compression, comp)
+        head, _ = mr.chunk(start_ns, end_ns, len(data), mr.crc32(data), self.compression, comp)
         offset = self._pos
         self._write(head)
         self._write(comp)
