@@ -140,17 +140,20 @@ class FakeMpuBus:
     - time passes with the bus: every byte takes 9 clocks of ``bus_hz``, every transfer a START/
       STOP and ``transfer_s`` of host overhead, and the chip keeps sampling during a transfer,
       byte by byte; ``sleep(s)`` (the host's sleep) and ``advance(s)`` (a stall) add time.
-    ``clock_ns`` is the host's clock on the same time line. Deterministic on a loaded machine.
+    ``clock_ns`` is the host's clock on the same time line (``clock_ppm`` puts the chip's sample
+    clock off it). Deterministic on a loaded machine.
     """
 
     def __init__(self, samples: np.ndarray, who_am_i: int = 0x68, address: int = 0x68,
-                 bus_hz: float = 400_000.0, transfer_s: float = 20e-6, fifo_bytes: int = 1024):
+                 bus_hz: float = 400_000.0, transfer_s: float = 20e-6, fifo_bytes: int = 1024,
+                 clock_ppm: float = 0.0):
         self.samples = samples
         self.who = who_am_i
         self.address = address
         self.bit_ns = 1e9 / bus_hz
         self.transfer_ns = int(transfer_s * 1e9)
         self.fifo_bytes = fifo_bytes
+        self.clock_scale = 1.0 + 1e-6 * clock_ppm  # the chip's clock against the host's
         self.t_ns = 0
         self.regs = np.zeros(256, np.uint8)
         self.fifo = bytearray()
@@ -184,7 +187,8 @@ class FakeMpuBus:
 
     def _period_ns(self) -> int:
         dlpf = int(self.regs[0x1A]) & 7
-        return (125_000 if dlpf in (0, 7) else 1_000_000) * (1 + int(self.regs[0x19]))
+        return int(round((125_000 if dlpf in (0, 7) else 1_000_000) * (1 + int(self.regs[0x19]))
+                         * self.clock_scale))
 
     def _pass(self, ns: float) -> None:
         self.t_ns += int(round(ns))

@@ -216,13 +216,15 @@ def test_i2c_driver_reads_every_sample_settled(tmp_path):
     assert s.config.source == "i2c" and s.config.device == "MPU-6050" and bus.closed
 
 
-def test_i2c_overflow_never_returns_shifted_samples_and_counts_the_loss(tmp_path):
+@pytest.mark.parametrize("ppm,exact", [(0.0, True), (5000.0, False)])
+def test_i2c_overflow_never_returns_shifted_samples_and_counts_the_loss(tmp_path, ppm, exact):
     """The host stalls at random (a loaded Linux machine), and sometimes inside a burst: the
     FIFO overflows, byte by byte, also while it is being read. Every stored sample is one the
-    chip produced, in order, and each counter gap is the number of samples really lost (to
-    within one per overflow)."""
-    raw = samples(6000, 6)
-    bus = FakeMpuBus(raw)
+    chip produced, in order, and each counter gap is the number of samples really lost: exactly
+    when the chip's clock runs with the host's, within one when it is 0.5 % off (the period is
+    fitted as the capture goes)."""
+    raw = samples(8000, 6)
+    bus = FakeMpuBus(raw, clock_ppm=ppm)
     src = i2c_source(bus)
     rng = np.random.default_rng(3)
     state = {"blocks": 0}
@@ -246,7 +248,8 @@ def test_i2c_overflow_never_returns_shifted_samples_and_counts_the_loss(tmp_path
     assert stats.overflows >= 5 and len(jumps) >= 5
     assert np.array_equal(np.diff(where) > 1, np.diff(c) > 1)  # gaps where samples are missing
     error = np.diff(c)[jumps] - np.diff(where)[jumps]
-    assert np.abs(error).max() <= 1, error
+    assert np.abs(error).max() <= (0 if exact else 1), error
+    assert (error == 0).mean() > 0.8
     assert s.dropped == (c[-1] - c[0] + 1) - s.samples
 
 

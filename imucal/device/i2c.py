@@ -1,6 +1,7 @@
 """A register-level MPU-6050 driver on an smbus2-style bus (Linux /dev/i2c-N): reset, wake and
 settling, configuration, FIFO enable, FIFO count + burst reads, overflow recovery with the loss
-counted, and a check that the bus can carry the rate (docs/serial-protocol.md, "Linux I2C").
+counted on the chip's sample clock, and a check that the bus can carry the rate
+(docs/serial-protocol.md, "Linux I2C").
 
 What the chip does and this driver relies on (register map RM-MPU-6000A rev 4.2):
 
@@ -51,11 +52,63 @@ class Burst:
     raw: np.ndarray
     """N×7 int16 in register order (accel x y z, temperature, gyro x y z)."""
     first_index: int
-    """The chip's sample number of ``raw[0]``, counted from the capture's start (exact between
-    overflows; an overflow's loss is estimated to within one sample)."""
+    """The chip's sample number of ``raw[0]``, counted from the capture's start (an overflow's
+    loss is placed on the sample clock: exact when the chip's clock runs with the host's)."""
     lost: int = 0
     """Samples lost just before this burst (the FIFO overflowed or nearly did and was reset)."""
     reason: str = ""
+
+
+class SampleClock:
+    """The chip's sample clock seen from the host's: tick(k), when sample k was taken, is
+    line(k) + phase with line(k) = t_line + (k - k_line) period. Every FIFO count bounds the
+    tick of the newest sample in it (taken before the count ended, the next one after it
+    began); the bounds narrow the phase down. The period starts nominal and is re-fitted every
+    1000 samples from how the phase moved (the chip's clock is not the host's); bounds that
+    contradict each other start again from the newest. Times in ns."""
+
+    FIT_SAMPLES = 1000
+
+    def __init__(self, period_ns: float) -> None:
+        self.period = period_ns
+        self.known = False
+
+    def line(self, k: int) -> float:
+        return self.t_line + (k - self.k_line) * self.period
+
+    def mid(self) -> float:
+        return 0.5 * (self.lo + self.hi)
+
+    def tick(self, k: int) -> float:
+        return self.line(k) + self.mid()
+
+    def observe(self, k: int, lo: float, hi: float) -> None:
+        """Sample k was taken at or before ``hi`` and sample k + 1 after ``lo``."""
+        if not self.known:
+            self.k_line, self.t_line = k, hi
+            self.lo, self.hi = lo - self.period - hi, 0.0
+            self.k_fit, self.fit_phase = k, self.mid()
+            self.known = True
+            return
+        line = self.line(k)
+        lo2, hi2 = lo - self.period - line, hi - line
+        self.lo, self.hi = max(self.lo, lo2), min(self.hi, hi2)
+        if self.hi < self.lo:  # contradicting: start again from this observation
+            self.lo, self.hi = lo2, hi2
+        if k - self.k_fit >= self.FIT_SAMPLES:  # the phase moved: the period is off by that
+            self.t_line, self.k_line = self.line(k), k
+            self.period += (self.mid() - self.fit_phase) / (k - self.k_fit)
+            self.k_fit, self.fit_phase = k, self.mid()
+
+    def place(self, lo: float, hi: float) -> int:
+        """The sample number whose place on the clock overlaps (lo, hi] most."""
+        k0 = self.k_line + int(round((0.5 * (lo + hi) - self.tick(self.k_line)) / self.period))
+
+        def overlap(k: int) -> float:
+            base = self.line(k)
+            return min(hi, base + self.hi) - max(lo, base + self.lo)
+
+        return max((k0 - 1, k0, k0 + 1), key=overlap)
 
 
 class Mpu6050:
@@ -103,11 +156,12 @@ class Mpu6050:
         self.reset_fifo()
 
     def reset_fifo(self) -> int:
-        """Empties the FIFO and restarts it; returns the host time (ns) of the reset."""
+        """Empties the FIFO and restarts it; returns the host time (ns) before which no sample
+        taken is in it."""
         self._w(FIFO_EN, 0x00)
         self._w(USER_CTRL, 0x04)  # FIFO_RESET
-        t = self.clock()
         self._w(USER_CTRL, 0x40)  # FIFO_EN
+        t = self.clock()
         self._w(FIFO_EN, FIFO_ALL)
         self._r(INT_STATUS)  # FIFO_RESET leaves the overflow flag: reading clears it
         return t
@@ -142,16 +196,38 @@ class Mpu6050:
         self.t_count = self.t_reset
         self.index_at_count = 0
         self.skip = discard
+        self.sample_clock = SampleClock(1e9 / self.rate_hz)
 
     def _recover(self, reason: str) -> Burst:
-        """Resets the FIFO and counts what was lost: the samples the chip produced since the
-        last one handed out, up to the reset (extrapolated from the last good count)."""
+        """Resets the FIFO and counts what was lost: the samples the chip took from the next one
+        to be handed out up to the first one after the reset, which is polled for and placed on
+        the sample clock (or, if that fails, extrapolated from the last good count)."""
         self.overflows += 1
-        t = self.reset_fifo()
-        produced = self.index_at_count + int(round((t - self.t_count) * 1e-9 * self.rate_hz))
-        lost = max(0, produced - self.next_index)
+        t_on = self.reset_fifo()
+        period = 1e9 / self.rate_hz
+        first = None
+        prev = t_on
+        while self.clock() - t_on < 3 * period + 5e6:
+            t0 = self.clock()
+            count = self.fifo_count()
+            t1 = self.clock()
+            if count >= SAMPLE_BYTES:
+                c = count // SAMPLE_BYTES
+                if count % SAMPLE_BYTES == 0 and self.sample_clock.known:
+                    # the first new sample came after the previous count began and, c - 1
+                    # periods before the newest, before this count ended
+                    lo, hi = prev, t1 - (c - 1) * period
+                    first = self.sample_clock.place(lo, hi)
+                    self.sample_clock.observe(first + c - 1, lo + c * period, t1)
+                break
+            prev = t0
+        if first is None:
+            produced = self.index_at_count + int(round((t_on - self.t_count) * 1e-9 *
+                                                       self.rate_hz))
+            first = produced
+        lost = max(0, first - self.next_index)
         self.next_index += lost
-        self.t_count, self.index_at_count = t, self.next_index
+        self.t_count, self.index_at_count = t_on, self.next_index
         return Burst(np.zeros((0, 7), np.int16), self.next_index, lost, reason)
 
     def read_fifo(self) -> Burst:
@@ -165,6 +241,8 @@ class Mpu6050:
         n = count // SAMPLE_BYTES
         self.t_count = (t0 + t1) // 2
         self.index_at_count = self.next_index + n
+        if n:  # the newest sample was taken before the count ended, the next one after it began
+            self.sample_clock.observe(self.next_index + n - 1, t0, t1)
         # what arrives while n samples are read must still fit
         per_sample_s = (t1 - t0) * 1e-9 / 5 * (SAMPLE_BYTES + 3 * SAMPLE_BYTES / BLOCK)
         arriving = int(n * per_sample_s * self.rate_hz) + 1
