@@ -102,7 +102,8 @@ def calibrate_cmd(
     Still poses come from the session's pose annotations (guided captures) or are detected
     with a sliding-window variance detector. Prints a table with 1σ for every parameter; -o
     writes the calibration file that every analysis command takes with --calibration."""
-    from imucal.analysis.calibrate import CalibrationSettings, calibrate, i2cdevlib_offsets
+    from imucal.analysis.calibrate import CalibrationSettings, i2cdevlib_offsets
+    from imucal.api import calibrate
     from imucal.io.calibration_file import write_calibration
     from imucal.io.output import atomic_output, check_outputs
 

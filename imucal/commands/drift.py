@@ -64,8 +64,8 @@ def drift_cmd(
     overlapping Allan deviation, with confidence intervals. Record the sensor still, after it
     has warmed up; an hour or more shows the random walk."""
     from imucal.algo.clipped_stats import ClipSettings
-    from imucal.analysis.drift import drift
     from imucal.analysis.drift_settings import DriftSettings
+    from imucal.api import drift
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.output import atomic_output, check_outputs
 

@@ -80,13 +80,9 @@ def fuse_cmd(
     have no heading reference). With ground truth (a simulated session, or --reference) the
     inclination RMSE is reported. The in-flight gyro drift (gyro minus the rates the attitude
     implies) is reported too."""
-    from imucal.analysis.fuse import (
-        YAW_NOTE,
-        fuse,
-        inclination_rmse_deg,
-        inflight_drift,
-    )
+    from imucal.analysis.fuse import YAW_NOTE, inclination_rmse_deg, inflight_drift
     from imucal.analysis.fuse_settings import ComplementaryFuse, fuse_settings
+    from imucal.api import fuse
     from imucal.io.attitude_csv import write_attitude_csv
     from imucal.io.output import atomic_output, check_outputs
 

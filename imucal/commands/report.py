@@ -126,12 +126,12 @@ def demo_cmd(
     sweep the gain; write HTML and CSV reports."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from imucal.analysis.calibrate import CalibrationSettings, calibrate
-    from imucal.analysis.drift import drift
-    from imucal.analysis.fuse import fuse, inclination_rmse_deg, sweep
+    from imucal.analysis.calibrate import CalibrationSettings
+    from imucal.analysis.fuse import inclination_rmse_deg, sweep
     from imucal.analysis.fuse_settings import ComplementaryFuse, SmootherFuse
     from imucal.analysis.report_plan import ReportContent
     from imucal.analysis.tempcal import tempcal
+    from imucal.api import calibrate, drift, fuse
     from imucal.io.calibration_file import (
         apply_calibration,
         read_calibration,

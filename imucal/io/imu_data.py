@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -60,6 +61,20 @@ class ImuData:
     @property
     def n(self) -> int:
         return int(self.t.size)
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        """What is known about the recording besides its samples: name, source, rate, the
+        sensor configuration, dropped samples, notes; the simulator's truth parameters and a
+        flight log's description when present."""
+        from dataclasses import asdict
+
+        return {"name": self.name, "source": self.source, "rate_hz": self.rate_hz,
+                "samples": self.n, "duration_s": self.duration_s, "dropped": self.dropped,
+                "config": None if self.config is None else asdict(self.config),
+                "poses": len(self.poses), "has_truth": self.truth_q is not None,
+                "truth_params": self.truth_params, "log": self.log_info,
+                "notes": list(self.notes)}
 
     @property
     def duration_s(self) -> float:

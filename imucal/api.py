@@ -1,0 +1,112 @@
+"""The Python API (for notebooks and scripts): load a recording, then calibrate, characterise
+the noise or reconstruct attitude — the same calls the commands make.
+
+    import imucal
+    data = imucal.load("flight.mcap")            # ImuData: t, accel, gyro, temp in SI units
+    cal = imucal.calibrate("multi.mcap", latitude_deg=50.45)
+    noise = imucal.drift(imucal.load("still.mcap", calibration=cal))
+    att = imucal.fuse(data, "smoother")          # FuseResult: q (N×4), euler_deg()
+
+Options are the fields of the settings types (units in their names, docs/conventions.md §1):
+:class:`~imucal.analysis.calibrate_settings.CalibrationSettings`,
+:class:`~imucal.analysis.drift_settings.DriftSettings`, and per fuse method the types of
+:mod:`imucal.analysis.fuse_settings`. Bad input raises :class:`~imucal.errors.ImucalError`
+with a one-line message. Everything behind these calls may change; these stay.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from imucal.analysis.calibrate import CalibrationResult
+    from imucal.analysis.calibrate_settings import CalibrationSettings
+    from imucal.analysis.drift import DriftResult
+    from imucal.analysis.drift_settings import DriftSettings
+    from imucal.analysis.fuse import FuseResult
+    from imucal.analysis.fuse_settings import FuseSettings
+    from imucal.io.calibration_file import Calibration
+    from imucal.io.imu_data import ImuData
+
+def load(path: str | Path, *, accel_unit: str = "mps2", gyro_unit: str = "rads",
+         accel_range: int = 2, gyro_range: int = 250, imu: int | None = None,
+         topic: str | None = None,
+         calibration: Calibration | CalibrationResult | str | Path | None = None) -> ImuData:
+    """A recording in SI units: an imucal session (.mcap), a flight log (PX4 .ulg, ArduPilot
+    .bin, a ROS 2 bag) or a contract CSV. The result has ``t`` (s from the first sample),
+    ``accel`` (N×3 m/s²), ``gyro`` (N×3 rad/s), ``temp`` (°C or None) and ``metadata``.
+
+    The unit options apply to CSVs (docs/conventions.md §3.1); ``imu``/``topic`` pick a flight
+    log's IMU; ``calibration`` (a calibration file, or a result of :func:`calibrate`) is applied
+    to the samples."""
+    from imucal.io.calibration_file import apply_calibration
+    from imucal.io.imu_csv import CsvUnits
+    from imucal.io.load import load_imu
+    from imucal.logs.common import SourceSelection
+
+    data = load_imu(path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range),
+                    SourceSelection(imu=imu, topic=topic))
+    if calibration is None:
+        return data
+    return apply_calibration(data, _calibration(calibration))
+
+
+def calibrate(data: ImuData | str | Path, settings: CalibrationSettings | None = None,
+              **options: Any) -> CalibrationResult:
+    """Calibrate the accelerometer (bias, scale, non-orthogonality, with 1σ) and the gyro from
+    a recording with still poses. ``options`` are fields of ``CalibrationSettings``
+    (``method``, ``latitude_deg``, ``gravity_mps2`` …) and replace those of ``settings``.
+    ``result.calibration()`` is what ``imucal calibrate -o`` writes."""
+    from imucal.analysis.calibrate import calibrate as run
+    from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION
+
+    s = replace(settings or DEFAULT_CALIBRATION, **options)
+    return run(_data(data), s)
+
+
+def drift(data: ImuData | str | Path, settings: DriftSettings | None = None,
+          **options: Any) -> DriftResult:
+    """Drift statistics (the thesis' clipped window means, trend, temperature slope) and the
+    Allan-deviation noise terms of a still recording. ``options`` are fields of
+    ``DriftSettings`` (``clip``, ``tau_spacing`` …)."""
+    from imucal.analysis.drift import drift as run
+    from imucal.analysis.drift_settings import DEFAULT_DRIFT
+
+    return run(_data(data), replace(settings or DEFAULT_DRIFT, **options))
+
+
+def fuse(data: ImuData | str | Path, method: str | FuseSettings = "complementary",
+         **options: Any) -> FuseResult:
+    """Attitude at every sample: ``method`` is a method name (gyro, accel, complementary,
+    compensation, quaternion, vqf, vqf-offline, smoother) with ``options`` the fields of its
+    settings (``gain``, ``time_constant_s``, ``tau_s`` …), or a settings object itself."""
+    from imucal.analysis.fuse import fuse as run
+    from imucal.analysis.fuse_settings import fuse_settings
+
+    if isinstance(method, str):
+        settings = fuse_settings(method, **options)
+        unknown = sorted(set(options) - {f.name for f in fields(settings)})
+        if unknown:
+            from imucal.errors import ImucalError
+
+            raise ImucalError(f"fuse method {method!r} has no option {', '.join(unknown)}; its "
+                              f"options: {', '.join(f.name for f in fields(settings)) or 'none'}")
+    else:
+        settings = replace(method, **options) if options else method
+    return run(_data(data), settings)
+
+
+def _data(data: ImuData | str | Path) -> ImuData:
+    return load(data) if isinstance(data, (str, Path)) else data
+
+
+def _calibration(cal: Calibration | CalibrationResult | str | Path) -> Calibration:
+    from imucal.io.calibration_file import Calibration, read_calibration
+
+    if isinstance(cal, (str, Path)):
+        return read_calibration(cal)
+    if isinstance(cal, Calibration):
+        return cal
+    return cal.calibration()

@@ -1,0 +1,80 @@
+"""The Python API at the package root (README, "Python API"), against simulator truth."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import imucal
+from imucal.analysis.fuse import inclination_rmse_deg
+from imucal.errors import ImucalError
+
+
+def test_import_stays_light():
+    code = ("import sys, imucal; heavy = [m for m in ('numpy', 'scipy', 'numba', 'pandas', "
+            "'typer', 'matplotlib') if m in sys.modules]; print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_load_gives_si_samples_and_metadata(multi_session, tmp_path):
+    d = imucal.load(multi_session)
+    assert d.t.shape == (d.n,) and d.accel.shape == d.gyro.shape == (d.n, 3)
+    assert d.temp is not None and d.temp.shape == (d.n,)
+    assert d.metadata["rate_hz"] == pytest.approx(100, rel=0.02) and d.metadata["has_truth"]
+    # still poses read |a| ≈ g in m/s² (uncalibrated: within the datasheet's ±3 % scale error)
+    assert np.median(np.linalg.norm(d.accel, axis=1)) == pytest.approx(9.81, rel=0.03)
+    from imucal.io.imu_csv import write_imu_csv
+
+    csv = tmp_path / "m.csv"
+    write_imu_csv(csv, d)
+    c = imucal.load(csv)
+    assert np.allclose(c.accel, d.accel, rtol=1e-8) and np.allclose(c.gyro, d.gyro, rtol=1e-8)
+    g = imucal.load(csv, accel_unit="g")  # the unit options of the contract CSV
+    assert np.allclose(g.accel, d.accel * 9.80665, rtol=1e-8)
+
+
+def test_calibrate_recovers_the_true_accelerometer_bias(multi_session):
+    d = imucal.load(multi_session)
+    r = imucal.calibrate(d, latitude_deg=50.45)
+    assert r.method == "multi"
+    z = (r.accel_bias - np.array(d.truth_params["accel_bias"])) / r.accel_sigma[:3]
+    assert np.all(np.abs(z) < 4), z
+    # the same call from a path, with a settings object, gives the same result
+    from imucal.analysis.calibrate_settings import CalibrationSettings
+
+    again = imucal.calibrate(multi_session, CalibrationSettings(latitude_deg=50.45))
+    assert np.array_equal(again.accel_matrix, r.accel_matrix)
+    # and its calibration applies on load
+    cal = imucal.load(multi_session, calibration=r)
+    assert np.allclose(cal.accel, (d.accel - r.accel_bias) @ r.accel_matrix.T)
+    with pytest.raises(ImucalError, match="--method"):
+        imucal.calibrate(d, method="seven")
+
+
+def test_fuse_against_truth(flight_session):
+    d = imucal.load(flight_session)
+    smooth = imucal.fuse(d, "smoother")
+    comp = imucal.fuse(d, "complementary", gain=0.98)
+    e_smooth = inclination_rmse_deg(smooth.q, d.truth_q)
+    assert e_smooth < 3.5 and e_smooth < inclination_rmse_deg(comp.q, d.truth_q)
+    assert smooth.q.shape == (d.n, 4) and np.allclose(np.linalg.norm(smooth.q, axis=1), 1)
+    from imucal.analysis.fuse_settings import ComplementaryFuse
+
+    same = imucal.fuse(d, ComplementaryFuse(gain=0.98))
+    assert np.array_equal(same.q, comp.q)
+    with pytest.raises(ImucalError, match="no option gain"):
+        imucal.fuse(d, "smoother", gain=0.9)
+    with pytest.raises(ImucalError, match="--form"):
+        imucal.fuse(d, "compensation", form="eular")
+
+
+def test_drift_noise_density_matches_the_simulated_one(gappy_session):
+    d = imucal.load(gappy_session)
+    r = imucal.drift(d)
+    truth = d.truth_params["noise_effective"]
+    for sensor, key in (("gyro", "gyro_noise_density"), ("accel", "accel_noise_density")):
+        white = np.array(r.sensors[sensor].term("white"), float)
+        assert np.all(np.abs(white / truth[key] - 1) < 0.1), (sensor, white, truth[key])
