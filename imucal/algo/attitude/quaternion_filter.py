@@ -215,17 +215,15 @@ class QuaternionFilterResult:
 
 
 @njit(cache=True, nogil=True)
-def _inv3(m):
-    """Inverse of a symmetric positive definite 3×3 matrix."""
+def _inv3(m, out):
+    """``out`` ← the inverse of the symmetric positive definite 3×3 matrix m."""
     a, b, c = m[0, 0], m[0, 1], m[0, 2]
     d, e, f = m[1, 1], m[1, 2], m[2, 2]
     c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
     det = a * c00 + b * c01 + c * c02
-    out = np.empty((3, 3))
     out[0, 0], out[0, 1], out[0, 2] = c00 / det, c01 / det, c02 / det
     out[1, 0], out[1, 1], out[1, 2] = c01 / det, (a * f - c * c) / det, (b * c - a * e) / det
     out[2, 0], out[2, 1], out[2, 2] = c02 / det, (b * c - a * e) / det, (a * d - b * b) / det
-    return out
 
 
 @njit(cache=True, nogil=True)
@@ -296,6 +294,11 @@ def _filter(gyr, acc, t, p_extra, coef, q0, b0, p0, fixed_bias, use_fixed, out_q
     H = np.zeros((3, 3))
     e = np.zeros(3)
     w = np.zeros(3)
+    S = np.empty((3, 3))  # scratch for the Kalman algebra (no allocation per sample)
+    Si = np.empty((3, 3))
+    PHt = np.empty((3, 3))
+    K = np.empty((3, 3))
+    HP = np.empty((3, 3))
     for k in range(n):
         dt = t[k] - t[k - 1] if k > 0 else (t[1] - t[0] if n > 1 else 0.0)
         if use_fixed:
@@ -321,10 +324,11 @@ def _filter(gyr, acc, t, p_extra, coef, q0, b0, p0, fixed_bias, use_fixed, out_q
             # still, not turning (whatever the rest gate says): gravity's norm
             g_ref = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         if steady and estimate:  # χ² gate: the rest rate must be the bias, not a slow turn
-            S = P.copy()
             for i in range(3):
+                for j in range(3):
+                    S[i, j] = P[i, j]
                 S[i, i] += coef[_GATE_VAR]
-            Si = _inv3(S)
+            _inv3(S, Si)
             d2 = 0.0
             for i in range(3):
                 for j in range(3):
@@ -433,15 +437,30 @@ def _filter(gyr, acc, t, p_extra, coef, q0, b0, p0, fixed_bias, use_fixed, out_q
                 for i in range(3):
                     e[i] = min(max(e[i], -coef[_CLIP]), coef[_CLIP])
                 update = True
-            if update:
-                PHt = P @ H.T
-                S = H @ PHt
+            if update:  # K = P·Hᵀ·(H·P·Hᵀ + W)⁻¹, b += K·e, P −= K·H·P
                 for i in range(3):
+                    for j in range(3):
+                        PHt[i, j] = P[i, 0] * H[j, 0] + P[i, 1] * H[j, 1] + P[i, 2] * H[j, 2]
+                        HP[i, j] = H[i, 0] * P[0, j] + H[i, 1] * P[1, j] + H[i, 2] * P[2, j]
+                for i in range(3):
+                    for j in range(3):
+                        S[i, j] = H[i, 0] * PHt[0, j] + H[i, 1] * PHt[1, j] \
+                            + H[i, 2] * PHt[2, j]
                     S[i, i] += w[i]
-                K = PHt @ _inv3(S)
-                b += K @ e
-                P = P - K @ (H @ P)
-                P = 0.5 * (P + P.T)
+                _inv3(S, Si)
+                for i in range(3):
+                    for j in range(3):
+                        K[i, j] = PHt[i, 0] * Si[0, j] + PHt[i, 1] * Si[1, j] \
+                            + PHt[i, 2] * Si[2, j]
+                for i in range(3):
+                    b[i] += K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
+                for i in range(3):
+                    for j in range(3):
+                        S[i, j] = P[i, j] - (K[i, 0] * HP[0, j] + K[i, 1] * HP[1, j]
+                                             + K[i, 2] * HP[2, j])
+                for i in range(3):
+                    for j in range(3):
+                        P[i, j] = 0.5 * (S[i, j] + S[j, i])
         ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
         for i in range(3):
