@@ -660,3 +660,39 @@ def test_capture_writes_the_ros_imu_channel(tmp_path):
     chans = {c["topic"]: c["messages"] for c in s.channels}
     assert s.samples > 100 and chans[ss.ROS_IMU_TOPIC] == s.samples
     assert len(_any_reader_messages(out)["/imu/data"]) == s.samples
+
+
+def test_calibration_in_frd_is_the_same_correction():
+    from imucal.logs.common import FRD_TO_SENSOR, calibration_in_frd
+
+    rng = np.random.default_rng(5)
+    cal = {"accel": {"bias": rng.normal(0, 0.1, 3).tolist(),
+                     "matrix": (np.eye(3) + np.tril(rng.normal(0, 0.01, (3, 3)))).tolist()},
+           "gyro": {"bias": rng.normal(0, 0.01, 3).tolist(), "matrix": np.eye(3).tolist()}}
+    frd = calibration_in_frd(cal)
+    m_frd = rng.normal(0, 9.8, (50, 3))
+    m_s = m_frd * FRD_TO_SENSOR
+    for sensor in ("accel", "gyro"):
+        c_s, b_s = np.array(cal[sensor]["matrix"]), np.array(cal[sensor]["bias"])
+        c_f, b_f = np.array(frd[sensor]["matrix"]), np.array(frd[sensor]["bias"])
+        corrected_s = (m_s - b_s) @ c_s.T
+        corrected_f = (m_frd - b_f) @ c_f.T
+        assert np.allclose(corrected_f, corrected_s * FRD_TO_SENSOR)
+
+
+@needs_data
+def test_export_in_the_log_frame_and_its_attitude(tmp_path):
+    import pandas as pd
+
+    path = FLIGHT / "sample_appended_multiple.ulg"
+    run_cli("export", path, "-o", tmp_path / "frd.csv", "--frame", "log", "--reference",
+            tmp_path / "att.csv")
+    df = pd.read_csv(tmp_path / "frd.csv")
+    d = _pyulog(path, "sensor_combined")
+    assert len(df) == 2373
+    assert np.allclose(df["az"], d["accelerometer_m_s2[2]"], rtol=1e-7)  # FRD: about −g
+    assert np.allclose(df["gy"], d["gyro_rad[1]"], rtol=1e-7, atol=1e-12)
+    att = pd.read_csv(tmp_path / "att.csv")
+    assert list(att.columns) == ["t", "qw", "qx", "qy", "qz"] and len(att) > 2000
+    assert_one_line_error(run_cli("export", ROOT / "sample_logs" / "static.mcap", "-o",
+                                  tmp_path / "x.csv", "--frame", "log", check=False), "--frame log")

@@ -128,6 +128,10 @@ def calibrate_cmd(
                       imu=imu, topic=topic)
     result = calibrate(data, settings)
     obj = result.to_json()
+    from imucal.logs.common import calibration_in_frd, is_frd_log
+
+    if is_frd_log(data):  # for the flight controller: the same calibration for FRD readings
+        obj["log_frame"] = calibration_in_frd(obj)
     if export is CalibrationExport.I2CDEVLIB:
         obj["i2cdevlib"] = i2cdevlib_offsets(result)
     if output is not None:

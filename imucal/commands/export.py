@@ -43,6 +43,9 @@ def export_cmd(
     imu: ImuInstance = None,
     topic: LogTopic = None,
     calibration: CalibrationPath = None,
+    frame: Annotated[str, typer.Option(
+        help="sensor (imucal's frame, the contract) or log: a PX4/ArduPilot log's own FRD "
+        "frame, for tools of the flight stack.")] = "sensor",
 ) -> None:
     """Write a session's samples as a contract CSV in SI units.
 
@@ -56,15 +59,27 @@ def export_cmd(
     check_outputs({"-o": output, "--reference": reference}, [session, calibration])
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
-    if reference is not None and data.truth_q is None:
-        raise ImucalError(f"{session.name} has no ground truth; drop --reference")
+    from dataclasses import replace
+
+    from imucal.logs.common import FRD_TO_SENSOR, is_frd_log
+
+    if frame not in ("sensor", "log"):
+        raise ImucalError("--frame must be sensor or log")
+    truth = data.truth_q if data.truth_q is not None else data.log_reference_q
+    if reference is not None and truth is None:
+        raise ImucalError(f"{session.name} has no ground truth or log attitude; drop --reference")
+    if frame == "log":
+        if not is_frd_log(data):
+            raise ImucalError(f"{session.name}: --frame log is for PX4/ArduPilot logs (FRD); this "
+                              "input is already in its own frame")
+        data = replace(data, accel=data.accel * FRD_TO_SENSOR, gyro=data.gyro * FRD_TO_SENSOR)
     with atomic_output(output) as tmp:
         write_imu_csv(tmp, data)
     msg = f"[green]wrote[/] {escape(str(output))} ({data.n} samples)"
     if reference is not None:
-        ok = np.isfinite(data.truth_q[:, 0])
-        with atomic_output(reference) as tmp:
-            write_reference_csv(tmp, data.t[ok], data.truth_q[ok])
+        ok = np.isfinite(truth[:, 0])
+        with atomic_output(reference) as tmp:  # sensor → ENU (docs/conventions.md §3.2)
+            write_reference_csv(tmp, data.t[ok], truth[ok])
         msg += f" and {escape(str(reference))} ({int(ok.sum())} reference attitudes)"
     console.print(msg)
 

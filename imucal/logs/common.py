@@ -167,6 +167,25 @@ def frd_ned_to_sensor_enu(q_frd_ned: np.ndarray) -> np.ndarray:
                          np.broadcast_to(Q_SENSOR_TO_FRD, q.shape))
 
 
+def is_frd_log(data) -> bool:
+    """ImuData read from an FRD flight log (PX4, ArduPilot), converted to the sensor frame."""
+    return data.log_info is not None and data.log_info.get("frame") == FRD_FRAME_NOTE
+
+
+def calibration_in_frd(cal: dict) -> dict:
+    """A calibration file's accel/gyro {bias, matrix} (sensor frame, corrected = C·(m − b)) in
+    the FRD frame a flight controller uses: with M = diag(1, −1, −1), b_FRD = M·b and
+    C_FRD = M·C·M (the same correction, written for FRD readings)."""
+    m = FRD_TO_SENSOR
+    out = {"frame": "FRD (x forward, y right, z down)", "model": "corrected = matrix @ (measured - bias)"}
+    for sensor in ("accel", "gyro"):
+        if sensor in cal and "bias" in cal[sensor]:
+            b = np.asarray(cal[sensor]["bias"], float)
+            c = np.asarray(cal[sensor].get("matrix", np.eye(3)), float)
+            out[sensor] = {"bias": (m * b).tolist(), "matrix": (m[:, None] * c * m[None, :]).tolist()}
+    return out
+
+
 def euler_deg_to_q(roll_deg, pitch_deg, yaw_deg) -> np.ndarray:
     """ZYX Euler angles in degrees (ArduPilot ATT: body FRD relative to NED) → quaternion."""
     return quat.from_euler(np.radians(roll_deg), np.radians(pitch_deg), np.radians(yaw_deg))
