@@ -696,3 +696,35 @@ def test_export_in_the_log_frame_and_its_attitude(tmp_path):
     assert list(att.columns) == ["t", "qw", "qx", "qy", "qz"] and len(att) > 2000
     assert_one_line_error(run_cli("export", ROOT / "sample_logs" / "static.mcap", "-o",
                                   tmp_path / "x.csv", "--frame", "log", check=False), "--frame log")
+
+
+def test_ros1_bag_reads_too(tmp_path):
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from imucal.logs import read_log
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    t_ = ts.types
+    Imu, V = t_["sensor_msgs/msg/Imu"], t_["geometry_msgs/msg/Vector3"]
+    path = tmp_path / "r1.bag"
+    n = 300  # header.seq passes 256: its bytes 00 01 … must not pass for a CDR header
+    with Writer(path) as w:
+        con = w.add_connection("/imu", Imu.__msgtype__, typestore=ts)
+        for i in range(n):
+            t = 10**18 + i * 10_000_000
+            m = Imu(header=t_["std_msgs/msg/Header"](
+                        seq=i, stamp=t_["builtin_interfaces/msg/Time"](sec=t // 10**9,
+                                                                        nanosec=t % 10**9),
+                        frame_id="imu"),
+                    orientation=t_["geometry_msgs/msg/Quaternion"](x=0, y=0, z=0, w=1),
+                    orientation_covariance=np.r_[-1.0, np.zeros(8)],
+                    angular_velocity=V(x=0.1 * i, y=0, z=0),
+                    angular_velocity_covariance=np.zeros(9),
+                    linear_acceleration=V(x=0, y=0, z=9.8),
+                    linear_acceleration_covariance=np.zeros(9))
+            w.write(con, t, ts.serialize_ros1(m, Imu.__msgtype__))
+    d = read_log(path)
+    assert d.n == n and d.rate_hz == pytest.approx(100)
+    assert np.allclose(d.gyro[:, 0], 0.1 * np.arange(n)) and np.all(d.accel[:, 2] == 9.8)
+    assert d.log_reference_q is None  # orientation_covariance[0] = −1: no orientation

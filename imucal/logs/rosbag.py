@@ -60,7 +60,8 @@ def _layout(frame_len: int) -> np.dtype:
 def _decode(reader, con, raws: list[bytes], log_ns: np.ndarray) -> dict[str, np.ndarray]:
     """stamp (ns), orientation (x y z w), its covariance[0], gyro, accel, frame_id of the
     messages: with numpy when they are plain little-endian CDR of one size, else one by one."""
-    if raws and all(len(r) == len(raws[0]) for r in raws) and raws[0][:2] == b"\x00\x01":
+    cdr = getattr(con.ext, "serialization_format", None) == "cdr"  # ROS 1 bags are not CDR
+    if cdr and raws and all(len(r) == len(raws[0]) for r in raws) and raws[0][:2] == b"\x00\x01":
         n = int.from_bytes(raws[0][12:16], "little")
         dt = _layout(n)
         if dt.itemsize == len(raws[0]):
