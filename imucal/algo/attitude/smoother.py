@@ -47,8 +47,10 @@ from imucal.algo.attitude.tilt import initial_attitude
 class SmootherSettings:
     tau_s: float = 3.0
     """Accelerometer low-pass time constant of both estimates, s."""
-    weight_fb: float = 0.5
-    """Weight of the forward–backward estimate in the average (the rest: zero-phase)."""
+    weight_fb: float = 0.3
+    """Weight of the forward–backward estimate in the average (the rest: zero-phase); 0.3
+    from BROAD and three simulated flights (bench/bench_attitude.py), where 0.5 was within
+    2 % in the mean."""
     bias: QuaternionFilterSettings = QuaternionFilterSettings()
     """The filter whose Kalman bias estimate, run both ways, gives the bias trajectory."""
 
