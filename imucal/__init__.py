@@ -1,7 +1,7 @@
 """imucal: record, calibrate and characterise MPU-6050 IMUs, and reconstruct attitude from logs.
 
 The Python API (README, "Python API"): :func:`load`, :func:`calibrate`, :func:`drift`,
-:func:`fuse` (defined in :mod:`imucal.api`, imported on first use so that ``import imucal``
+:func:`fuse`, :func:`tempcal` (defined in :mod:`imucal.api`, imported on first use so that ``import imucal``
 stays light).
 """
 
@@ -10,13 +10,13 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
-__all__ = ["ImucalError", "__version__", "calibrate", "drift", "fuse", "load"]
+__all__ = ["ImucalError", "__version__", "calibrate", "drift", "fuse", "load", "tempcal"]
 
 if TYPE_CHECKING:
-    from imucal.api import calibrate, drift, fuse, load
+    from imucal.api import calibrate, drift, fuse, load, tempcal
     from imucal.errors import ImucalError
 
-_API = {"load", "calibrate", "drift", "fuse"}
+_API = {"load", "calibrate", "drift", "fuse", "tempcal"}
 
 
 def __getattr__(name: str) -> Any:

@@ -6,6 +6,7 @@ the noise or reconstruct attitude — the same calls the commands make.
     cal = imucal.calibrate("multi.mcap", latitude_deg=50.45)
     noise = imucal.drift(imucal.load("still.mcap", calibration=cal))
     att = imucal.fuse(data, "smoother")          # FuseResult: q (N×4), euler_deg()
+    tc = imucal.tempcal("warm.mcap", calibration=cal)  # bias(T) from a still warm-up
 
 Options are the fields of the settings types (units in their names, docs/conventions.md §1):
 :class:`~imucal.analysis.calibrate_settings.CalibrationSettings`,
@@ -27,6 +28,7 @@ if TYPE_CHECKING:
     from imucal.analysis.drift_settings import DriftSettings
     from imucal.analysis.fuse import FuseResult
     from imucal.analysis.fuse_settings import FuseSettings
+    from imucal.analysis.tempcal import TempcalResult, TempcalSettings
     from imucal.io.calibration_file import Calibration
     from imucal.io.imu_data import ImuData
 
@@ -96,6 +98,22 @@ def fuse(data: ImuData | str | Path, method: str | FuseSettings = "complementary
     else:
         settings = replace(method, **options) if options else method
     return run(_data(data), settings)
+
+
+def tempcal(data: ImuData | str | Path, settings: TempcalSettings | None = None, *,
+            calibration: Calibration | CalibrationResult | str | Path | None = None,
+            **options: Any) -> TempcalResult:
+    """Bias against temperature from a still recording through ≥ 10 °C
+    (docs/temperature-calibration.md). ``options`` are fields of ``TempcalSettings``
+    (``order``, ``bin_width_c`` …); ``calibration`` is the static calibration the model extends
+    (at the temperature it was made at). ``result.calibration()`` is what ``imucal tempcal -o``
+    writes; ``imucal.load(path, calibration=result)`` corrects each sample from its
+    temperature."""
+    from imucal.analysis.tempcal import DEFAULT_TEMPCAL
+    from imucal.analysis.tempcal import tempcal as run
+
+    static = None if calibration is None else _calibration(calibration)
+    return run(_data(data), replace(settings or DEFAULT_TEMPCAL, **options), static)
 
 
 def _data(data: ImuData | str | Path) -> ImuData:

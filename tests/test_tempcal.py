@@ -462,3 +462,14 @@ def test_report_of_a_warm_up_shows_the_temperature_model(held_out, tmp_path):
     assert "<h2>Temperature calibration</h2>" in html and "after correction" in html
     rows = (tmp_path / "s.csv").read_text()
     assert "tempcal,gyro_spread_after,x" in rows
+
+
+def test_python_api(warm, held_out, static_cal):
+    import imucal
+
+    tc = imucal.tempcal(warm, calibration=static_cal, order=3)
+    assert tc.reference_temperature_c == 25.0 and tc.gyro.orders == [3, 3, 3]
+    fixed, raw = imucal.load(held_out, calibration=tc), load_imu(held_out)
+    assert np.all(spread_1c(raw.temp, fixed.gyro) <= 0.1 * spread_1c(raw.temp, raw.gyro))
+    with pytest.raises(imucal.ImucalError, match="order"):
+        imucal.tempcal(warm, order=7)
