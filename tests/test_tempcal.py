@@ -473,3 +473,45 @@ def test_python_api(warm, held_out, static_cal):
     assert np.all(spread_1c(raw.temp, fixed.gyro) <= 0.1 * spread_1c(raw.temp, raw.gyro))
     with pytest.raises(imucal.ImucalError, match="order"):
         imucal.tempcal(warm, order=7)
+
+
+def test_ardupilot_tclr_learning_records(tmp_path):
+    """ArduPilot's TCLR records (0.5 °C bins, FRD, the accelerometer relative to its first
+    record) are fitted as bins: the change matches the curve they were made from."""
+    from test_logs import _df_file
+
+    rng = np.random.default_rng(9)
+    t = np.arange(15.0, 45.01, 0.5)
+    c_g = np.array([[0.0, 2e-3, -3e-5, 1e-6], [0.0, -1e-3, 2e-5, 0.0], [0.0, 5e-4, 0.0, -8e-7]])
+    c_a = np.array([[0.0, 4e-3, 1e-4, -2e-6], [0.0, -2e-3, 0.0, 3e-6], [0.0, 1e-3, -5e-5, 0.0]])
+
+    def curve(c, x):
+        return (np.asarray(x)[..., None] - 30.0) ** np.arange(4) @ c.T
+
+    gyro = curve(c_g, t) + np.array([0.01, -0.02, 0.005]) + rng.normal(0, 2e-5, (t.size, 3))
+    accel = curve(c_a, t) + rng.normal(0, 2e-4, (t.size, 3))
+    accel -= accel[0]
+    recs = []
+    for i in range(t.size):  # logged in FRD
+        recs.append(("TCLR", [i * 10**6, 0, 0, t[i], *(accel[i] * FRD), 400]))
+        recs.append(("TCLR", [i * 10**6, 0, 1, t[i], *(gyro[i] * FRD), 400]))
+    log = tmp_path / "tcal.bin"
+    _df_file(log, {"TCLR": (0x81, "QBBffffI", "TimeUS,I,SType,Temp,X,Y,Z,NSamp")}, recs)
+    out = tmp_path / "c.json"
+    proc = run_cli("tempcal", log, "--tclr", "-o", out, "--ardupilot", tmp_path / "a.parm")
+    assert "TCLR" in proc.stdout + proc.stderr
+    cal = read_calibration(out)
+    lo, hi = cal.temperature.valid_range_c
+    assert lo == pytest.approx(15.0) and hi == pytest.approx(45.0)
+    grid = np.linspace(15, 45, 61)
+    ref = cal.reference_temperature_c
+    for model, c, tol in ((cal.temperature.gyro, c_g, 1e-4), (cal.temperature.accel, c_a, 1e-3)):
+        err = model.change(grid, ref) - (curve(c, grid) - curve(c, ref))
+        assert np.abs(err).max() < tol
+    assert (tmp_path / "a.parm").read_text().count("INS_TCAL1_") == 21
+    # a log without learning records: one line saying what to do
+    plain = tmp_path / "plain.bin"
+    _df_file(plain, {"ATT": (0x82, "QfffHH", "TimeUS,Roll,Pitch,Yaw,ErrRP,ErrYaw")},
+             [("ATT", [1000, 0.0, 0.0, 0.0, 0, 0])])
+    assert_one_line_error(run_cli("tempcal", plain, "--tclr", check=False), "no TCLR records",
+                          "drop --tclr")

@@ -357,3 +357,53 @@ def px4_device_ids(data: ImuData) -> tuple[int | None, int | None]:
                 except ValueError:
                     gyro = None
     return acc, gyro
+
+
+def tempcal_from_bins(accel: tuple[np.ndarray, np.ndarray, np.ndarray],
+                      gyro: tuple[np.ndarray, np.ndarray, np.ndarray], source: str,
+                      settings: TempcalSettings = DEFAULT_TEMPCAL,
+                      static: Calibration | None = None,
+                      static_json: dict | None = None) -> TempcalResult:
+    """bias(T) from bins already averaged (ArduPilot's TCLR learning records): each sensor
+    (temperature °C, N×3 value in the sensor frame, samples per bin). The bins are fitted as
+    :func:`tempcal` fits its own (robust, order by leave-one-out error)."""
+    from imucal.algo.temperature_model import TemperatureBins
+
+    validate(settings)
+    fits = []
+    for name, (t, v, n) in (("accelerometer", accel), ("gyro", gyro)):
+        t, v, n = np.asarray(t, float), np.asarray(v, float), np.asarray(n)
+        ok = np.isfinite(t) & np.all(np.isfinite(v), axis=1)
+        t, v, n = t[ok], v[ok], n[ok]
+        need = (settings.order or settings.max_order) + 3
+        if t.size < need:
+            raise ImucalError(f"{source}: only {t.size} {name} bins (need {need}): let the "
+                              "learning run through a larger temperature rise")
+        if np.ptp(t) < settings.min_span_c:
+            raise ImucalError(f"{source}: the {name} bins span only {np.ptp(t):.1f} °C; tempcal "
+                              f"needs {settings.min_span_c:g} °C: let the learning run longer "
+                              "(from a colder start)")
+        b = TemperatureBins(t, v, np.zeros_like(v), n, float(t.min()), float(t.max()))
+        fits.append(fit_temperature_model(None, None, TemperatureFitSettings(
+            order=settings.order, max_order=settings.max_order), bins=b))
+    acc, gyr = fits
+    lo, hi = max(acc.bins.t_min_c, gyr.bins.t_min_c), min(acc.bins.t_max_c, gyr.bins.t_max_c)
+    # one valid range for both sensors: the temperatures both were learnt over
+    for f in fits:
+        f.model = replace(f.model, t_min_c=lo, t_max_c=hi)
+    if static is not None:
+        ref = static.reference_temperature_c
+        if ref is None and static.details is not None and static.details.temperature_c:
+            ref = static.details.temperature_c.get("mean")
+        if ref is None:
+            raise ImucalError("the input calibration does not say at which temperature it was "
+                              "made (no reference_temperature_c or temperature_c)")
+    else:
+        ref = settings.reference_temperature_c if settings.reference_temperature_c is not None \
+            else 0.5 * (lo + hi)
+    return TempcalResult(
+        source=source, settings=settings, accel=acc, gyro=gyr, reference_temperature_c=float(ref),
+        span_c=hi - lo, temperature_range_c=(lo, hi), rise_rate_c_per_min=math.nan,
+        samples_used=int(np.sum(acc.bins.count)), motion_s=0.0, static=static,
+        static_json=static_json,
+        warnings=["fitted from ArduPilot's TCLR learning records (its own 0.5 °C bins)"])

@@ -60,6 +60,10 @@ def tempcal_cmd(
     reference_temperature: Annotated[float | None, typer.Option(
         help="Without --calibration: the temperature the correction is relative to, °C "
         "(default: the middle of the range).", show_default=False)] = None,
+    tclr: Annotated[bool, typer.Option(
+        "--tclr", help="ArduPilot log: fit its TCLR learning records (the 0.5 °C bins ArduPilot "
+        "logs while learning, INS_TCALn_ENABLE = 2; --imu picks the instance I) instead of "
+        "the IMU samples.")] = False,
     bin_width: Annotated[float, typer.Option(help="Temperature bin width, °C.")] = 0.5,
     min_span: Annotated[float, typer.Option(help="Smallest temperature span accepted, °C.")]
     = 10.0,
@@ -113,10 +117,20 @@ def tempcal_cmd(
         if reference_temperature is not None:
             raise ImucalError("--reference-temperature is the input calibration's temperature "
                               "with --calibration; drop one")
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, imu=imu,
-                      topic=topic)
-    result = tempcal(data, settings, static, static_json)
-    log_accel_id, log_gyro_id = px4_device_ids(data)
+    if tclr:
+        from imucal.analysis.tempcal import tempcal_from_bins
+        from imucal.logs.tclr import read_tclr
+
+        inst, a, g = read_tclr(session, imu)
+        result = tempcal_from_bins((a.temp_c, a.value, a.count), (g.temp_c, g.value, g.count),
+                                   f"{session.name} TCLR I={inst}", settings, static,
+                                   static_json)
+        log_accel_id = log_gyro_id = None
+    else:
+        data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, imu=imu,
+                          topic=topic)
+        result = tempcal(data, settings, static, static_json)
+        log_accel_id, log_gyro_id = px4_device_ids(data)
     px4_accel_id = log_accel_id if px4_accel_id is None else px4_accel_id
     px4_gyro_id = log_gyro_id if px4_gyro_id is None else px4_gyro_id
     if static_json is not None and "temperature_model" in static_json:
@@ -154,8 +168,10 @@ def tempcal_cmd(
 
 def _print(r) -> None:
     lo, hi = r.valid_range_c
+    rate = "" if math.isnan(r.rise_rate_c_per_min) else \
+        f"{r.rise_rate_c_per_min:+.2f} °C/min on average, "
     console.print(f"{r.source}: {r.span_c:.1f} °C span ({lo:.2f} … {hi:.2f} °C valid), "
-                  f"{r.rise_rate_c_per_min:+.2f} °C/min on average, {r.samples_used:,} still "
+                  f"{rate}{r.samples_used:,} still "
                   f"samples in {r.gyro.bins.temp_c.size} bins of {r.settings.bin_width_c:g} °C; "
                   f"correction relative to {r.reference_temperature_c:.2f} °C"
                   + (" (the input calibration's temperature)" if r.static is not None else ""))

@@ -1,0 +1,64 @@
+"""ArduPilot's temperature-calibration learning records (``TCLR``) from a DataFlash log.
+
+While ArduPilot learns a temperature calibration (INS_TCALn_ENABLE = 2) it logs, every 0.5 °C
+of rise, one ``TCLR`` record per IMU ``I`` and sensor ``SType`` (0 accelerometer, 1 gyro): the
+mean temperature ``Temp`` (°C) and the mean ``X, Y, Z`` of the samples since the last record
+(FRD; the accelerometer's relative to its first record), over ``NSamp`` samples. These are
+temperature bins already: ``imucal tempcal --tclr`` fits them (docs/temperature-calibration.md).
+Values are returned in imucal's sensor frame, (x, −y, −z) (docs/conventions.md §2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from imucal.errors import ImucalError
+from imucal.logs.common import FRD_TO_SENSOR
+
+
+@dataclass
+class TclrBins:
+    """One sensor's learning records: temperature (°C), value (N×3, sensor frame), samples."""
+
+    temp_c: np.ndarray
+    value: np.ndarray
+    count: np.ndarray
+
+
+def read_tclr(path: str | Path, imu: int | None = None) -> tuple[int, TclrBins, TclrBins]:
+    """(IMU instance, accelerometer bins, gyro bins) of the log's TCLR records; ``imu`` is the
+    instance (0-based ``I``), default the first one logged."""
+    from pymavlink import DFReader
+
+    path = Path(path)
+    try:
+        reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on damage
+        raise ImucalError(f"{path.name}: not a readable DataFlash log ({type(exc).__name__}: "
+                          f"{exc})") from None
+    rows: list[tuple[int, int, float, float, float, float, int]] = []
+    try:
+        while (m := reader.recv_match(type="TCLR")) is not None:
+            rows.append((int(m.I), int(m.SType), float(m.Temp), float(m.X), float(m.Y),
+                         float(m.Z), int(m.NSamp)))
+    finally:
+        reader.filehandle.close()
+    if not rows:
+        raise ImucalError(f"{path.name} holds no TCLR records (ArduPilot logs them while it "
+                          "learns a temperature calibration, INS_TCAL1_ENABLE = 2): drop --tclr "
+                          "to fit the IMU samples instead")
+    a = np.array(rows, dtype=float)
+    instances = sorted({int(i) for i in a[:, 0]})
+    inst = instances[0] if imu is None else imu
+    if inst not in instances:
+        raise ImucalError(f"{path.name}: no TCLR records for IMU instance {inst}; it has "
+                          f"{', '.join(map(str, instances))}")
+
+    def bins(stype: int) -> TclrBins:
+        sel = (a[:, 0] == inst) & (a[:, 1] == stype)
+        return TclrBins(a[sel, 2], a[sel, 3:6] * FRD_TO_SENSOR, a[sel, 6].astype(np.int64))
+
+    return inst, bins(0), bins(1)
