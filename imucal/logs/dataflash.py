@@ -102,8 +102,11 @@ class _Records:
         if not whole.all():
             self.warns.append(f"{name}: the last record is cut short (file truncated); dropped")
             ofs = ofs[whole]
-        rows = self.buf[(ofs + 3)[:, None] + np.arange(dtype.itemsize)[None, :]]
-        rec = np.ascontiguousarray(rows).view(dtype).reshape(-1)
+        rows = np.empty((ofs.size, dtype.itemsize), np.uint8)
+        body = ofs + 3
+        for j in range(dtype.itemsize):  # column by column: no n × itemsize index array
+            rows[:, j] = self.buf[body + j]
+        rec = rows.view(dtype).reshape(-1)
         out = {}
         for c, f in zip(fmt.columns, fmt.format, strict=True):
             v = rec[c]
