@@ -125,8 +125,14 @@ def test_six_position_refuses_missing_orientation(tmp_path):
 
 def test_too_few_poses_says_how_many_more(tmp_path):
     d = quiet_multi(tmp_path, seed=23, poses=8, spp=200)
-    with pytest.raises(ImucalError, match=r"at least 12 \(4 more\)"):
-        calibrate(d, CalibrationSettings(method="multi"))
+    with pytest.raises(ImucalError, match=r"at least 12 \(4 more"):
+        calibrate(d, CalibrationSettings(method="multi", model="9"))
+    # the automatic model takes what 8 poses support, and says why not the full one
+    r = calibrate(d, CalibrationSettings(method="multi"))
+    assert r.accel_model == 6 and "9: not tried (8 poses" in r.model_reason
+    d.poses = d.poses[:3]
+    with pytest.raises(ImucalError, match="found 3 still pose.*at least 4.*each axis once up"):
+        calibrate(d)
 
 
 def _synthetic(ups, n=400, noise=0.03, seed=0, scale=1.0):
@@ -360,3 +366,84 @@ def test_calibration_file_round_trip(tmp_path, multi_session):
     cf.write_calibration(tmp_path / "core.json", core)
     again = cf.read_calibration(tmp_path / "core.json")
     assert np.array_equal(again.accel_matrix, r.accel_matrix) and again.gravity == r.gravity
+
+
+def _hand_held_csv(tmp_path, seed: int, **kw):
+    """Issue 12's real recording, simulated: an MPU-6050 in raw counts (±2 g, ±250 deg/s),
+    100 Hz, a 36 s still start, then 10 poses held by hand for 2–4 s with tremor; written as
+    the contract CSV in counts, as a user would have it."""
+    from imucal import mpu6050
+
+    path = tmp_path / f"hand_{seed}.mcap"
+    simulate(SimSettings(scenario="hand-held", seed=seed, **kw)).write(path)
+    d = load_imu(path)
+    csv = tmp_path / f"hand_{seed}.csv"
+    acc = np.rint(d.accel / (mpu6050.G0 / 16384)).astype(int)
+    gyr = np.rint(np.degrees(d.gyro) * 131).astype(int)
+    pd.DataFrame({"t": d.t, "ax": acc[:, 0], "ay": acc[:, 1], "az": acc[:, 2], "gx": gyr[:, 0],
+                  "gy": gyr[:, 1], "gz": gyr[:, 2], "temp": d.temp}).to_csv(csv, index=False)
+    return csv, d
+
+
+def _truth_bias_at(tp, temp_c):
+    return np.array(tp["accel_bias"]) + np.array(tp["accel_tempco"]) * (temp_c - tp["temp_ref_c"])
+
+
+def test_hand_held_counts_csv_gets_a_supported_model(tmp_path):
+    """10 hand-held poses do not determine the non-orthogonality between x and y: the automatic
+    model is bias + scale, says why and what to add, and its biases are within 3σ of truth."""
+    csv, d = _hand_held_csv(tmp_path, seed=3)
+    out = json.loads(run_cli("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
+                             "--latitude", "50.45", "--height", "180", "--json").stdout)
+    acc = out["accel"]
+    assert acc["model"] == 6 and acc["model_name"] == "bias + scale"
+    assert "not identifiable" in acc["model_reason"] or "not tried" in acc["model_reason"]
+    assert any("tilted about 45°" in a for a in acc["model_advice"]), acc["model_advice"]
+    assert out["poses"] >= 10
+    t_ref = out["reference_temperature_c"]
+    assert t_ref is not None and 25.0 < t_ref < 27.0
+    z = (np.array(acc["bias"]) - _truth_bias_at(d.truth_params, t_ref)) / np.array(
+        acc["bias_sigma"])
+    assert np.all(np.abs(z) < 3.0), z
+    assert out["static_intervals"]["initial_still_s"] == pytest.approx(10.0, abs=0.1)
+    # the full model, asked for, is refused with the real cause — never "not still"
+    proc = run_cli("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
+                   "--model", "9", check=False)
+    assert_one_line_error(proc, "9-parameter")
+    assert "not still" not in proc.stderr
+
+
+def test_auto_model_picks_9_when_the_poses_determine_it(tmp_path):
+    d = quiet_multi(tmp_path, seed=21)
+    r = calibrate(d, CalibrationSettings(latitude_deg=50.45, height_m=180.0))
+    assert r.accel_model == 9 and "chosen by the data" in r.model_reason
+    assert r.model_advice == []
+    r6 = calibrate(d, CalibrationSettings(model="6"))
+    assert r6.accel_model == 6 and np.all(r6.accel_angles == 0)
+    # the 6-parameter fit cannot express the unit's non-orthogonality: its residual is larger
+    assert r6.residual_after > r.residual_after
+
+
+def test_short_still_start_is_used_and_said(tmp_path):
+    csv, _ = _hand_held_csv(tmp_path, seed=4, still_start_s=5.0)
+    out = json.loads(run_cli("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
+                             "--json").stdout)
+    used = out["static_intervals"]["initial_still_s"]
+    # the table start, then the first pose held by hand (still, by the variance): < 10 s
+    assert 4.0 < used < 9.5 and any("initial still period" in w for w in out["warnings"])
+
+
+def test_gyro_fit_on_the_moves_only_equals_the_whole_session():
+    from imucal.algo.gyro_calibration import move_samples
+
+    rng = np.random.default_rng(0)
+    gyro = rng.normal(0, 1, (5000, 3))
+    t = np.cumsum(rng.uniform(0.009, 0.011, 5000))
+    trans = [(100, 400), (1000, 1003), (4000, 4999)]
+    g2, t2, a, b = move_samples(gyro, t, np.array([0.1, 0.2, 0.3]), trans)
+    starts, ends = np.array([x for x, _ in trans]), np.array([y for _, y in trans])
+    assert len(g2) == 301 + 4 + 1000
+    m = np.array([[1.01, 0.02, 0.0], [0.0, 0.99, 0.01], [0.0, 0.0, 1.0]])
+    whole = integrate_segments((gyro - [0.1, 0.2, 0.3]) @ m.T, t, starts, ends)
+    compact = integrate_segments(g2 @ m.T, t2, a, b)
+    assert np.allclose(whole, compact, atol=1e-14)

@@ -92,6 +92,23 @@ def _predict(m: np.ndarray, unbiased: np.ndarray, t: np.ndarray, starts, ends,
     return quat.rotate_inverse(q, up0)
 
 
+def move_samples(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
+                 transitions: list[tuple[int, int]]):
+    """Only the samples the fit integrates: each move's [start, end] copied once (bias removed)
+    into one compact array, with the moves' start/end indices into it — every residual
+    evaluation then multiplies thousands of samples by M, not the whole session."""
+    gyro = np.asarray(gyro)
+    t = np.asarray(t, float)
+    if len(transitions) == 0:
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    a = np.array([x for x, _ in transitions], np.int64)
+    b = np.array([y for _, y in transitions], np.int64)
+    lengths = b - a + 1
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    idx = np.concatenate([np.arange(x, y + 1) for x, y in zip(a, b, strict=True)])
+    return (np.asarray(gyro[idx], float) - bias, t[idx], offsets, offsets + lengths - 1)
+
+
 def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
                        transitions: list[tuple[int, int]], up0: np.ndarray, up1: np.ndarray,
                        max_iter: int = 30) -> GyroRotationFit:
@@ -100,9 +117,7 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
     ``transitions``: (start, end) sample indices of each move (end of one still interval to the
     start of the next); ``up0``/``up1``: the up vectors before and after each move. Gauss–Newton
     with a central-difference Jacobian; 1σ from σ̂²(JᵀJ)⁻¹."""
-    unbiased = np.asarray(gyro, float) - bias
-    starts = np.array([a for a, _ in transitions])
-    ends = np.array([b for _, b in transitions])
+    unbiased, t, starts, ends = move_samples(gyro, t, bias, transitions)
     up0 = np.asarray(up0, float)
     up1 = np.asarray(up1, float)
 

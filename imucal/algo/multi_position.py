@@ -12,6 +12,7 @@ r_i = ‖C·(l_i − b)‖ − g, with an analytic Jacobian; the covariance is �
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,7 +95,14 @@ class MultiPositionFit:
     iterations: int
     samples: int
     normal_condition: float
-    """Condition number of the scaled normal matrix JᵀJ."""
+    """Condition number of the scaled normal matrix JᵀJ (free parameters)."""
+    model: int = 9
+    """Parameters fitted: 3 (bias), 6 (bias, scale) or 9 (bias, scale, non-orthogonality)."""
+    noise_floor_chi2: float | None = None
+    """Σ rᵢ²/vᵢ of the pose-mean residuals against their noise floor (fit_pose_stats)."""
+    between_pose_sigma: float = 0.0
+    """Extra scatter of the pose means beyond the noise floor (m/s², e.g. bias drift)."""
+    poses: int = 0
 
     @property
     def forward(self) -> np.ndarray:
@@ -108,6 +116,26 @@ class MultiPositionFit:
     @property
     def sigma(self) -> np.ndarray:
         return np.sqrt(np.clip(np.diag(self.cov), 0, None))
+
+
+MODELS = (3, 6, 9)
+NOMINAL = np.array([0, 0, 0, 1, 1, 1, 0, 0, 0], float)
+MODEL_NAMES = {3: "bias only", 6: "bias + scale", 9: "bias + scale + non-orthogonality"}
+
+
+def free_parameters(model: int) -> np.ndarray:
+    """Mask of the fitted parameters of the nested models 3 ⊂ 6 ⊂ 9."""
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}")
+    return np.arange(9) < model
+
+
+def scaled_condition(h: np.ndarray) -> float:
+    """Condition number of a normal matrix scaled to unit diagonal (∞ when singular)."""
+    d = np.sqrt(np.diag(h))
+    if not np.all(d > 0):
+        return math.inf
+    return float(np.linalg.cond(h / np.outer(d, d)))
 
 
 def residuals(p: np.ndarray, x: np.ndarray, gravity: float) -> np.ndarray:
@@ -138,14 +166,18 @@ def fit(
     max_iter: int = 100,
     tol: float = 1e-15,
     weights: np.ndarray | None = None,
+    model: int = 9,
 ) -> MultiPositionFit:
     """Solve ‖C(l − b)‖ = g over ``samples`` (N×3 still readings, or pose means with
     ``weights`` = samples per pose: residuals are scaled by √weight).
 
-    ``start`` = (bias, scale, angles); default: nominal (0, 1, 0) when the readings' norms are
-    within 20 % of g, else an ellipsoid fit."""
+    ``model``: 9 (bias, scale, non-orthogonality), 6 (bias and scale; α = 0) or 3 (bias only;
+    s = 1, α = 0) — the parameters left out are held at their nominal values, and their rows
+    of the covariance are zero. ``start`` = (bias, scale, angles); default: nominal (0, 1, 0)
+    when the readings' norms are within 20 % of g, else an ellipsoid fit."""
     x = np.asarray(samples, dtype=np.float64)
     sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=np.float64))
+    free = free_parameters(model)
 
     def res(p):
         r = residuals(p, x, gravity)
@@ -153,6 +185,7 @@ def fit(
 
     def jac_of(p):
         _, j = jacobian(p, x)
+        j = j[:, free]
         return j if sw is None else j * sw[:, None]
 
     if start is None:
@@ -165,6 +198,7 @@ def fit(
             p = np.concatenate([b0, s0, a0])
     else:
         p = np.concatenate([np.asarray(v, float) for v in start])
+    p[~free] = NOMINAL[~free]
     r = res(p)
     cost = 0.5 * r @ r
     rms_start = float(np.sqrt(np.mean(residuals(p, x, gravity) ** 2)))
@@ -177,7 +211,8 @@ def fit(
         grad = jac.T @ r
         improved = False
         for _ in range(30):
-            step = np.linalg.solve(h + lam * np.diag(np.diag(h)), -grad)
+            step = np.zeros(9)
+            step[free] = np.linalg.solve(h + lam * np.diag(np.diag(h)), -grad)
             p_new = p + step
             if p_new[3:6].min() <= 0:
                 lam *= 10
@@ -197,55 +232,163 @@ def fit(
             break
     jac = jac_of(p)
     h = jac.T @ jac
-    dof = max(len(x) - 9, 1)
+    k = int(free.sum())
+    dof = max(len(x) - k, 1)
     sigma2 = (r @ r) / dof
-    d = np.sqrt(np.diag(h))
-    hs = h / np.outer(d, d)
-    cond = float(np.linalg.cond(hs))
+    cond = scaled_condition(h)
+    cov = np.zeros((9, 9))
     try:
-        cov = sigma2 * np.linalg.inv(h)
+        cov[np.ix_(free, free)] = sigma2 * np.linalg.inv(h)
     except np.linalg.LinAlgError:
-        cov = np.full((9, 9), np.nan)
+        cov[np.ix_(free, free)] = np.nan
     return MultiPositionFit(
         bias=p[:3].copy(), scale=p[3:6].copy(), angles=p[6:9].copy(), cov=cov,
         residual_rms=float(np.sqrt(np.mean(residuals(p, x, gravity) ** 2))),
         residual_rms_start=rms_start,
         cost=float(cost), iterations=iterations, samples=len(x), normal_condition=cond,
+        model=model,
     )
+
+
+@dataclass
+class PoseStats:
+    """Per-pose statistics of still readings — all a pose-mean fit needs, computed in one pass
+    over the still samples (so a fit never touches the samples again)."""
+
+    mean: np.ndarray
+    """P×3 pose means."""
+    count: np.ndarray
+    """P samples per pose."""
+    cov: np.ndarray
+    """P×3×3 per-sample covariance within each pose."""
+    long_run_cov: np.ndarray
+    """P×3×3 covariance of block means × block length: the per-sample covariance a pose
+    mean's variance is divided from (n·var(mean)); equals ``cov`` for white noise and exceeds
+    it when the noise is correlated (a DLPF below the sample rate, hand tremor)."""
+    blocks: np.ndarray
+    """P blocks per pose behind ``long_run_cov``."""
+
+
+def pose_stats(poses: list[np.ndarray], block: int = 1) -> PoseStats:
+    """Statistics of each pose's samples (N_i×3); ``block``: samples per block for the
+    long-run covariance (a few correlation times of the sensor's low-pass filter)."""
+    block = max(int(block), 1)
+    p = len(poses)
+    mean = np.zeros((p, 3))
+    count = np.zeros(p)
+    cov = np.zeros((p, 3, 3))
+    lr = np.zeros((p, 3, 3))
+    nb = np.zeros(p)
+    for i, x in enumerate(poses):
+        x = np.asarray(x, np.float64)
+        n = len(x)
+        m = x.mean(axis=0)
+        d = x - m
+        mean[i], count[i] = m, n
+        cov[i] = d.T @ d / max(n - 1, 1)
+        k = n // block
+        if block == 1 or k < 2:
+            lr[i], nb[i] = cov[i], n if block == 1 else 0
+            continue
+        bm = d[: k * block].reshape(k, block, 3).mean(axis=1)
+        bm -= bm.mean(axis=0)
+        lr[i] = bm.T @ bm / (k - 1) * block
+        nb[i] = k
+    return PoseStats(mean, count, cov, lr, nb)
+
+
+def _floor_weights(p: np.ndarray, stats: PoseStats, pooled: np.ndarray) -> np.ndarray:
+    """vᵢ: the variance of pose i's mean residual from the noise floor, aᵢᵀ·D·aᵢ / nᵢ with
+    aᵢ = Cᵀeᵢ the residual's gradient with respect to the reading."""
+    c = np.linalg.inv(forward_matrix(p[3:6], p[6:9]))
+    u = (stats.mean - p[:3]) @ c.T
+    e = u / np.linalg.norm(u, axis=1, keepdims=True)
+    a = e @ c
+    return np.einsum("ij,jk,ik->i", a, pooled, a) / stats.count
+
+
+def fit_pose_stats(
+    stats: PoseStats,
+    gravity: float,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    model: int = 9,
+    between_poses: bool = True,
+) -> MultiPositionFit:
+    """Fit the pose means, each weighted by the inverse variance of its residual.
+
+    Fitting means removes the bias the noise puts into a per-sample norm (E‖u + ε‖ ≈ ‖u‖ +
+    σ²/g, which no number of samples averages away) while losing no information: the Jacobian
+    is the same for every sample of a pose. Each mean's variance has two parts: the noise floor
+    (the pooled long-run covariance of the poses' samples, so correlated noise is not counted
+    as independent samples) and, with ``between_poses``, an extra scatter τ² common to all
+    poses (bias drift with temperature or time, placement) estimated so that χ² equals its
+    degrees of freedom (Paule–Mandel). The covariance is (JᵀWJ)⁻¹ with those weights: it
+    reaches the Cramér–Rao bound for white noise and widens when the poses disagree beyond it."""
+    k = model
+    w_lr = np.maximum(stats.blocks - 1, 0)
+    pooled = (np.tensordot(w_lr, stats.long_run_cov, axes=1) / w_lr.sum() if w_lr.sum() > 0
+              else np.tensordot(stats.count, stats.cov, axes=1) / stats.count.sum())
+    first = fit(stats.mean, gravity, start=start, weights=stats.count, model=model)
+    p = np.concatenate([first.bias, first.scale, first.angles])
+    v = _floor_weights(p, stats, pooled)
+    start_p = (p[:3], p[3:6], p[6:9])
+
+    def refit(extra: float):
+        f = fit(stats.mean, gravity, start=start_p, weights=1.0 / (v + extra), model=model)
+        q = np.concatenate([f.bias, f.scale, f.angles])
+        r = residuals(q, stats.mean, gravity)
+        return f, q, r
+
+    result, p, r = refit(0.0)
+    chi2 = float(np.sum(r**2 / v))
+    dof = len(stats.mean) - k
+    tau2 = 0.0
+    if between_poses and dof > 0 and chi2 > dof:
+        lo, hi = 0.0, float(np.max(r**2)) * 10 + 1e-30
+        for _ in range(40):  # Paule–Mandel: Σ rᵢ²/(vᵢ + τ²) = dof
+            mid = 0.5 * (lo + hi)
+            _, _, rm = refit(mid)
+            if np.sum(rm**2 / (v + mid)) > dof:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo < 1e-3 * hi:
+                break
+        tau2 = hi
+        result, p, r = refit(tau2)
+    free = free_parameters(model)
+    _, jac = jacobian(p, stats.mean)
+    jw = jac[:, free] / np.sqrt(v + tau2)[:, None]
+    h = jw.T @ jw
+    cov = np.zeros((9, 9))
+    try:
+        cov[np.ix_(free, free)] = np.linalg.inv(h)
+    except np.linalg.LinAlgError:
+        cov[np.ix_(free, free)] = np.nan
+    c = np.linalg.inv(forward_matrix(p[3:6], p[6:9]))
+    u = (stats.mean - p[:3]) @ c.T
+    a = (u / np.linalg.norm(u, axis=1, keepdims=True)) @ c
+    within = np.einsum("ij,ijk,ik->i", a, stats.cov, a)
+    n_all = stats.count.sum()
+    result.cov = cov
+    result.samples = int(n_all)
+    result.residual_rms = float(np.sqrt(np.sum(stats.count * (r**2 + within)) / n_all))
+    result.normal_condition = scaled_condition(h)
+    result.noise_floor_chi2 = float(np.sum(r**2 / v))
+    result.between_pose_sigma = math.sqrt(tau2)
+    result.poses = len(stats.mean)
+    return result
 
 
 def fit_poses(
     poses: list[np.ndarray],
     gravity: float,
     start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    model: int = 9,
+    block: int = 1,
 ) -> MultiPositionFit:
-    """Fit pose means weighted by their sample counts, then state the uncertainty from all
-    samples.
-
-    Fitting means removes the bias the noise puts into a per-sample norm (E‖u + ε‖ ≈ ‖u‖ +
-    σ²/g, which no number of samples averages away) while losing no information: the Jacobian
-    is the same for every sample of a pose. The covariance uses the larger of the per-sample
-    residual variance and the pose-mean residual variance (which also sees drift between
-    poses), so it is honest when the model is not exact."""
-    means = np.array([np.mean(p, axis=0) for p in poses])
-    counts = np.array([len(p) for p in poses], float)
-    result = fit(means, gravity, start=start, weights=counts)
-    allx = np.concatenate(poses)
-    p = np.concatenate([result.bias, result.scale, result.angles])
-    r_all = residuals(p, allx, gravity)
-    _, jac = jacobian(p, allx)
-    h = jac.T @ jac
-    r_means = residuals(p, means, gravity)
-    var_samples = float(r_all @ r_all) / max(len(allx) - 9, 1)
-    var_means = float(counts @ r_means**2) / max(len(means) - 9, 1)
-    try:
-        cov = max(var_samples, var_means) * np.linalg.inv(h)
-    except np.linalg.LinAlgError:
-        cov = np.full((9, 9), np.nan)
-    result.cov = cov
-    result.samples = len(allx)
-    result.residual_rms = float(np.sqrt(np.mean(r_all**2)))
-    return result
+    """:func:`fit_pose_stats` on the samples of each pose (N_i×3 arrays)."""
+    return fit_pose_stats(pose_stats(poses, block), gravity, start=start, model=model)
 
 
 def cramer_rao(bias, scale, angles, true_accel: np.ndarray, noise_sigma: float) -> np.ndarray:
@@ -275,3 +418,115 @@ def missing_directions(up_vectors: np.ndarray, min_cos: float = 0.5) -> list[str
         if (-u[:, k]).max() < min_cos:
             out.append(f"-{name}")
     return out
+
+
+MAX_VIF = 100.0
+"""A parameter whose variance inflation (its σ with the others fitted / with them known) exceeds
+this is confounded with others: the poses do not separate it."""
+MAX_SIGMA = np.array([0.2, 0.2, 0.2, 0.01, 0.01, 0.01, 0.0087, 0.0087, 0.0087])
+"""Largest 1σ for a parameter to count as determined: 20 mm/s² (2 mg) of bias, 1 % of scale,
+0.5° of non-orthogonality — a fit that cannot do better than that has not measured it."""
+ADVICE = {
+    "bias_x": "x pointing up and down", "bias_y": "y pointing up and down",
+    "bias_z": "z pointing up and down", "scale_x": "x pointing up and down",
+    "scale_y": "y pointing up and down", "scale_z": "z pointing up and down",
+    "alpha_yz": "x and y both tilted about 45°", "alpha_zy": "x and z both tilted about 45°",
+    "alpha_zx": "y and z both tilted about 45°",
+}
+
+
+@dataclass
+class ModelCandidate:
+    model: int
+    fit: MultiPositionFit | None
+    bic: float
+    """χ² against the noise floor + k·ln(poses)."""
+    identifiable: bool
+    weak: list[str]
+    """Parameters the poses do not determine (names of PARAMS)."""
+    why: str
+
+
+@dataclass
+class ModelChoice:
+    model: int
+    fit: MultiPositionFit
+    candidates: dict[int, ModelCandidate]
+    reason: str
+    advice: list[str]
+    """Poses that would determine the parameters left out ("add poses with …")."""
+
+
+def weak_parameters(result: MultiPositionFit) -> list[str]:
+    """Free parameters of a fit that its poses do not determine (variance inflation or 1σ)."""
+    free = free_parameters(result.model)
+    cov = result.cov[np.ix_(free, free)]
+    if not np.all(np.isfinite(cov)):
+        return [PARAMS[i] for i in np.flatnonzero(free)]
+    try:
+        h = np.linalg.inv(cov)
+    except np.linalg.LinAlgError:
+        return [PARAMS[i] for i in np.flatnonzero(free)]
+    vif = np.diag(cov) * np.diag(h)
+    sig = np.sqrt(np.clip(np.diag(cov), 0, None))
+    bad = (vif > MAX_VIF) | (sig > MAX_SIGMA[free]) | ~np.isfinite(vif)
+    return [PARAMS[i] for i, b in zip(np.flatnonzero(free), bad, strict=True) if b]
+
+
+def advice_for(weak: list[str]) -> list[str]:
+    out: list[str] = []
+    for name in weak:
+        text = f"add poses with {ADVICE[name]}"
+        if text not in out:
+            out.append(text)
+    return out
+
+
+def select_model(stats: PoseStats, gravity: float,
+                 start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                 models: tuple[int, ...] = MODELS) -> ModelChoice:
+    """Fit the nested models (3 ⊂ 6 ⊂ 9) and choose the one the poses support: among the
+    identifiable ones (every parameter determined: variance inflation ≤ MAX_VIF, 1σ ≤ MAX_SIGMA,
+    and at least one pose more than parameters), the lowest BIC, with χ² of the pose means
+    against their noise floor. Raises ValueError (with the reason) when none is identifiable."""
+    n = len(stats.mean)
+    cands: dict[int, ModelCandidate] = {}
+    for m in models:
+        if n <= m:
+            cands[m] = ModelCandidate(m, None, math.inf, False, [],
+                                      f"{n} poses cannot determine {m} parameters (need ≥ "
+                                      f"{m + 1})")
+            continue
+        try:
+            f = fit_pose_stats(stats, gravity, start=start, model=m)
+        except (np.linalg.LinAlgError, ValueError):
+            cands[m] = ModelCandidate(m, None, math.inf, False, [], "the fit failed")
+            continue
+        weak = weak_parameters(f)
+        ok = not weak and np.isfinite(f.normal_condition)
+        bic = float(f.noise_floor_chi2) + m * math.log(n)
+        why = (f"condition {f.normal_condition:.3g}" + ("" if ok else
+                                                         f"; not determined: {', '.join(weak)}"))
+        cands[m] = ModelCandidate(m, f, bic, ok, weak, why)
+    good = [c for c in cands.values() if c.identifiable]
+    if not good:
+        smallest = cands[min(models)]
+        raise ValueError(smallest.why)
+    best = min(good, key=lambda c: c.bic)
+    larger = [c for c in cands.values() if c.model > best.model]
+    missing: list[str] = []
+    for c in larger:
+        if not c.identifiable:
+            extra = [w for w in c.weak if w not in PARAMS[:best.model]]
+            missing += extra or list(PARAMS[best.model:c.model])
+    advice = advice_for(missing)
+    parts = [f"{MODEL_NAMES[best.model]} ({best.model} parameters)"]
+    for c in sorted(cands.values(), key=lambda c: c.model):
+        if c.model == best.model:
+            continue
+        if not c.identifiable:
+            parts.append(f"{c.model}: not identifiable ({c.why})")
+        else:
+            parts.append(f"{c.model}: BIC {c.bic - best.bic:+.1f} against it")
+    reason = "; ".join(parts)
+    return ModelChoice(best.model, best.fit, cands, reason, advice)

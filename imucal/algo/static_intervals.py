@@ -87,3 +87,46 @@ def initial_variance_norm(x: np.ndarray, n_init: int) -> float:
     """‖var‖ (n−1) of the first ``n_init`` + 1 samples (the initial still period, as imu_tk)."""
     seg = np.asarray(x[: n_init + 1], float)
     return float(np.linalg.norm(np.var(seg, axis=0, ddof=1)))
+
+
+def still_start(vnorm: np.ndarray, window: int, factor: float = 4.0) -> int:
+    """How many samples from the start are still: up to the first centre whose variance norm
+    exceeds ``factor`` × the median over the first window's worth of centres (the recording's
+    own still start), or the whole recording."""
+    h = _odd_window(window) // 2
+    v = vnorm[h:]
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return 0
+    ref = float(np.median(v[: _odd_window(window)]))
+    above = np.flatnonzero(v > factor * ref)
+    return int(len(v) + 2 * h if len(above) == 0 else above[0] + h)
+
+
+def extend(x: np.ndarray, intervals: list[Interval], max_samples: int, k: float = 4.0,
+           limits: tuple[int, int] | None = None) -> list[Interval]:
+    """Grow each still interval outward by up to ``max_samples`` on each side while every new
+    sample stays within ``k``·σ (per axis, σ of the interval's samples) of the interval's mean
+    — the detector's centred window stops half a window short of a hold's real ends. Intervals
+    use :func:`detect`'s convention (``end`` is the first sample not still) and never grow into
+    each other nor beyond ``limits`` = (first, stop) samples."""
+    x = np.asarray(x)
+    lo_lim, hi_lim = limits if limits is not None else (0, len(x))
+    out = []
+    for j, iv in enumerate(intervals):
+        seg = np.asarray(x[iv.start:iv.end], float)
+        if len(seg) < 2:
+            out.append(iv)
+            continue
+        m = seg.mean(axis=0)
+        s = seg.std(axis=0) * k + 1e-12
+        left_floor = out[-1].end if out else lo_lim
+        right_ceil = intervals[j + 1].start if j + 1 < len(intervals) else hi_lim
+        a0 = max(iv.start - max_samples, left_floor)
+        before = np.all(np.abs(x[a0:iv.start] - m) < s, axis=1)[::-1]
+        a = iv.start - (int(np.argmin(before)) if not before.all() else len(before))
+        b0 = min(iv.end + max_samples, right_ceil)
+        after = np.all(np.abs(x[iv.end:b0] - m) < s, axis=1)
+        b = iv.end + (int(np.argmin(after)) if not after.all() else len(after))
+        out.append(Interval(int(a), int(b)))
+    return out

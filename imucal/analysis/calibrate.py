@@ -8,7 +8,7 @@ Works on :class:`~imucal.io.imu_data.ImuData` (SI units, sensor frame); the nume
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,6 +26,10 @@ from imucal.io import calibration_file
 from imucal.io.calibration_file import Calibration, CalibrationDetails, StillIntervalRecord
 from imucal.io.imu_data import ImuData
 
+MIN_INIT_S = 2.0
+"""Shortest still start the detector threshold may come from, s."""
+BLOCK_S = 0.25
+"""Block length for the long-run noise of pose means, s (several DLPF correlation times)."""
 MIN_ROTATIONS = 8
 """Moves between poses needed to fit the gyro's nine matrix entries (each gives two equations)."""
 DEFAULT_LATITUDE_FOR_GRAVITY = 45.0
@@ -74,6 +78,16 @@ class CalibrationResult:
     warnings: list[str]
     source: str
     multi_fit: mp.MultiPositionFit | None = None
+    accel_model: int = 9
+    """Accelerometer parameters fitted: 3, 6 or 9 (six-position: 9 + the mounting rotation)."""
+    model_reason: str = ""
+    model_advice: list[str] = field(default_factory=list)
+    model_candidates: dict = field(default_factory=dict)
+    init_still_s: float | None = None
+    """Still start the detector threshold came from, s (None: annotations or --threshold)."""
+    reference_temperature_c: float | None = None
+    """Temperature at which the biases hold (the poses' weighted mean), °C."""
+    gyro_reason: str = ""
 
     def calibration(self) -> Calibration:
         """The result as the calibration file holds it (:mod:`imucal.io.calibration_file`)."""
@@ -99,6 +113,17 @@ class CalibrationResult:
             temperature_c=self.temperature,
             warnings=tuple(self.warnings),
             source=self.source,
+            accel_model=self.accel_model if self.method != "six" else None,
+            accel_model_name=mp.MODEL_NAMES.get(self.accel_model, "") if self.method != "six"
+            else "six-position closed form",
+            accel_model_reason=self.model_reason,
+            accel_model_advice=tuple(self.model_advice),
+            accel_model_candidates=self.model_candidates or None,
+            accel_between_pose_sigma_mps2=None if self.multi_fit is None
+            else self.multi_fit.between_pose_sigma,
+            gyro_reason=self.gyro_reason,
+            reference_temperature_c=self.reference_temperature_c,
+            initial_still_s=self.init_still_s,
         )
         return Calibration(self.accel_bias, self.accel_matrix, self.gyro_bias, self.gyro_matrix,
                            self.gravity, details)
@@ -141,12 +166,26 @@ def _split_at_gaps(data: ImuData, ivs: list[si.Interval]) -> list[tuple[int, int
     return out
 
 
+def _block(data: ImuData) -> int:
+    return max(1, int(round(BLOCK_S * data.rate_hz)))
+
+
+def _stats(data: ImuData, ivs: list[StillInterval], n: int | None = None) -> mp.PoseStats:
+    return mp.pose_stats([data.accel[iv.start:(iv.stop if n is None else iv.start + n)]
+                          for iv in ivs], _block(data))
+
+
+def _search_model(poses: int) -> int:
+    return 9 if poses >= 12 else (6 if poses >= 7 else 3)
+
+
 def _accel_fit(data: ImuData, ivs: list[StillInterval], g: float, start, use: str,
-               n: int | None = None) -> mp.MultiPositionFit:
+               n: int | None = None, model: int = 9,
+               between_poses: bool = True) -> mp.MultiPositionFit:
     if use == "samples":
-        return mp.fit(_pose_samples(data, ivs, n), g, start=start)
-    return mp.fit_poses([data.accel[iv.start:(iv.stop if n is None else iv.start + n)]
-                         for iv in ivs], g, start=start)
+        return mp.fit(_pose_samples(data, ivs, n), g, start=start, model=model)
+    return mp.fit_pose_stats(_stats(data, ivs, n), g, start=start, model=model,
+                             between_poses=between_poses)
 
 
 def _pose_samples(data: ImuData, ivs: list[StillInterval], n: int | None) -> np.ndarray:
@@ -161,14 +200,23 @@ def _six_means(ivs: list[StillInterval]) -> tuple[dict[str, np.ndarray], dict[st
     return {lab: ivs[i].accel_mean for lab, i in chosen.items()}, chosen
 
 
-def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float,
-                     ) -> tuple[list[StillInterval], float | None, str]:
-    """Still intervals: annotations when present, else the variance detector with the best
-    threshold multiplier (lowest per-sample residual of a multi-position fit)."""
+@dataclass
+class Detection:
+    intervals: list[StillInterval]
+    multiplier: float | None
+    source: str
+    init_still_s: float | None = None
+    note: str = ""
+
+
+def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float) -> Detection:
+    """Still intervals: annotations when present, else the variance detector (threshold a
+    multiple of the still start's variance norm), each interval grown back to its hold's ends;
+    the multiplier finding the most poses, then the lowest per-sample residual, is kept."""
     if settings.use_annotations and data.poses:
         ivs = _intervals_from_annotations(data)
         if ivs:
-            return ivs, None, "pose annotations"
+            return Detection(ivs, None, "pose annotations")
     rate = data.rate_hz
     window = _odd(settings.window_s * rate)
     vnorm = si.variance_norm(data.accel, window)
@@ -177,38 +225,103 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float,
         min_len = max(min_len, settings.samples_per_pose)
 
     def intervals_at(threshold: float) -> list[StillInterval]:
-        spans = _split_at_gaps(data, si.detect(vnorm, threshold, window))
+        found = si.extend(data.accel, si.detect(vnorm, threshold, window), window // 2)
+        spans = _split_at_gaps(data, found)
         return [StillInterval(a, b, data.accel[a:b].mean(axis=0)) for a, b in spans
                 if b - a > min_len]
 
     if settings.threshold_m2_per_s4 is not None:
-        return (intervals_at(settings.threshold_m2_per_s4), None,
-                f"detector (threshold {settings.threshold_m2_per_s4:g})")
+        return Detection(intervals_at(settings.threshold_m2_per_s4), None,
+                         f"detector (threshold {settings.threshold_m2_per_s4:g})")
     n_init = int(round(settings.init_s * rate))
-    if n_init + 1 > data.n:
-        raise ImucalError(f"the recording is shorter than the initial still period "
-                          f"({settings.init_s:g} s); lower --init or set --threshold")
+    note = ""
+    start_len = si.still_start(vnorm, window)
+    if start_len < n_init + 1 or n_init + 1 > data.n:
+        used = min(start_len, data.n) - 1
+        if used < MIN_INIT_S * rate:
+            raise ImucalError(
+                f"the recording does not start still: the sensor moves after "
+                f"{max(used, 0) / rate:.1f} s, and the detector needs a still start of at least "
+                f"{MIN_INIT_S:g} s to learn the noise; keep the sensor still for the first few "
+                "seconds, or set --threshold")
+        note = (f"initial still period {used / rate:.1f} s (the sensor moved then; --init "
+                f"{settings.init_s:g} s asked for more)")
+        n_init = used
     base = si.initial_variance_norm(data.accel, n_init)
     if not base > 0:
         raise ImucalError("the initial still period has no noise at all (constant values?); "
                           "set --threshold")
     best = None
+    most = 0
     for k in settings.multipliers:
         ivs = intervals_at(k * base)
-        if len(ivs) < 6:
+        if len(ivs) < 4:
             continue
         try:
-            fitres = _accel_fit(data, ivs, g, None, settings.use, settings.samples_per_pose)
+            fitres = _accel_fit(data, ivs, g, None, settings.use, settings.samples_per_pose,
+                                model=_search_model(len(ivs)), between_poses=False)
         except (np.linalg.LinAlgError, ValueError):
             continue
-        score = fitres.cost if settings.selection == "summed" else fitres.residual_rms
+        if not np.isfinite(fitres.residual_rms):
+            continue
+        most = max(most, len(ivs))
+        if settings.selection == "summed":
+            score: tuple = (fitres.cost,)
+        elif settings.selection == "per-sample":
+            score = (fitres.residual_rms,)
+        else:
+            score = (-len(ivs), fitres.residual_rms)
         if best is None or score < best[0]:
             best = (score, k, ivs)
     if best is None:
         raise ImucalError(
-            "found fewer than 6 still poses at every threshold; the first "
-            f"{settings.init_s:g} s must be still (set --init), or set --threshold / --window")
-    return best[2], best[1], "detector"
+            f"found fewer than 4 still poses at every threshold (the still start of "
+            f"{n_init / rate:.1f} s set it): record at least 6 poses held still for 2 s or more, "
+            "each axis once up and once down, or set --threshold / --window")
+    return Detection(best[2], best[1], "detector", n_init / rate, note)
+
+
+def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
+               settings: CalibrationSettings, warnings: list[str]):
+    gb = gyro_bias([data.gyro[iv.start:iv.stop] for iv in ivs], ups, settings.latitude_deg,
+                   settings.heading_deg, settings.clip)
+    if settings.heading_deg is not None and len(ivs) > 1:
+        warnings.append("--heading applies the horizontal Earth rate to every pose: right only "
+                        "if no pose was turned about the vertical")
+    out = dict(matrix=np.eye(3), sigma=None, method="bias only (still intervals)",
+               residual=None, reason="")
+    if not settings.gyro_rotations:
+        out["reason"] = "rotations not used (gyro_rotations off)"
+        return gb, out
+    trans, u0, u1 = _transitions(data, ivs, ups)
+    if len(trans) < MIN_ROTATIONS:
+        out["reason"] = (f"{len(trans)} rotations between poses; scale and misalignment need "
+                         f"{MIN_ROTATIONS} or more moves from one still pose to the next")
+        return gb, out
+    gf = fit_gyro_rotations(data.gyro, data.t, gb.bias, trans, u0, u1)
+    if gf.residual_rms < gf.residual_rms_start and _plausible(gf.matrix) \
+            and np.all(np.isfinite(gf.sigma)) and gf.sigma.max() < 0.02:
+        out.update(matrix=gf.matrix, sigma=gf.sigma, residual=gf.residual_rms,
+                   method=f"bias + scale/misalignment from {gf.transitions} rotations",
+                   reason=f"{gf.transitions} rotations determine all nine entries "
+                          f"(largest 1σ {gf.sigma.max():.2g})")
+    else:
+        out["reason"] = (f"the {gf.transitions} rotations between poses do not determine a "
+                         "plausible scale/misalignment; kept the bias only")
+        warnings.append("the rotations between poses did not give a plausible gyro "
+                        "scale/misalignment; kept the bias only")
+    return gb, out
+
+
+def _ref_temperature(data: ImuData, ivs: list[StillInterval]) -> tuple[dict | None, float | None]:
+    if data.temp is None:
+        return None, None
+    tt = np.concatenate([data.temp[iv.start:iv.stop] for iv in ivs])
+    # pose-mean temperatures weighted like the pose means (by samples): where the biases hold
+    tm = np.array([data.temp[iv.start:iv.stop].mean() for iv in ivs])
+    w = np.array([iv.samples for iv in ivs], float)
+    ref = float(w @ tm / w.sum())
+    return {"mean": float(tt.mean()), "min": float(tt.min()), "max": float(tt.max())}, ref
 
 
 def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION,
@@ -216,7 +329,10 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
     """Calibrate accelerometer and gyro from a session with still poses (SI units in)."""
     g, g_source = resolve_gravity(settings)
     warnings: list[str] = []
-    ivs, mult, iv_source = detect_intervals(data, settings, g)
+    det = detect_intervals(data, settings, g)
+    ivs, mult, iv_source = det.intervals, det.multiplier, det.source
+    if det.note:
+        warnings.append(det.note)
     if settings.samples_per_pose:
         ivs = [StillInterval(iv.start, iv.start + settings.samples_per_pose,
                              data.accel[iv.start:iv.start + settings.samples_per_pose].mean(0),
@@ -226,11 +342,9 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
     have_six = len(six_means) == 6
     method = settings.method
     if method == "auto":
-        method = "multi" if len(ivs) >= settings.min_poses else "six"
-        if method == "six" and not have_six:
-            raise ImucalError(_too_few(len(ivs), settings.min_poses, six_means))
-    if method == "multi" and len(ivs) < settings.min_poses:
-        raise ImucalError(_too_few(len(ivs), settings.min_poses, six_means))
+        method = "six" if (have_six and len(ivs) == 6 and settings.model == "auto") else "multi"
+    if method == "multi" and len(ivs) < 4:
+        raise ImucalError(_too_few(len(ivs), six_means))
 
     samples = _pose_samples(data, ivs, None)
     norms_before = np.array([np.linalg.norm(iv.accel_mean) for iv in ivs])
@@ -239,13 +353,17 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
     fit = None
     sigma = None
     cost = None
+    model_reason = ""
+    advice: list[str] = []
+    candidates: dict = {}
+    accel_model = 9
     if method == "six":
         if not have_six:
             missing = [o for o in sp.ORIENTATIONS if o not in six_means]
             raise ImucalError(
                 f"six-position calibration needs every axis once up and once down; missing: "
                 f"{', '.join(missing)} ({len(ivs)} still poses found). Record those poses, or use "
-                "--method multi with 12 or more poses")
+                "--method multi")
         res = sp.six_position(six_means, g)
         bias, matrix = res.bias, res.matrix
         scale = res.scale
@@ -253,6 +371,14 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
         ivs = [ivs[chosen[o]] for o in sp.ORIENTATIONS]
         for o, iv in zip(sp.ORIENTATIONS, ivs, strict=True):
             iv.label = iv.label or o
+        tilt = max(_tilt_deg(iv.accel_mean) for iv in ivs)
+        if float(np.degrees(np.abs(angles)).max()) > settings.max_angle_deg:
+            raise ImucalError(
+                f"six-position's closed form gives a non-orthogonality of "
+                f"{float(np.degrees(np.abs(angles)).max()):.1f}°: it needs each axis pointing "
+                f"straight up and down, and a pose was {tilt:.0f}° off its axis — use --method "
+                "multi (the default), which fits poses of any orientation")
+        model_reason = "six-position closed form (every axis once up and once down)"
         samples = _pose_samples(data, ivs, None)
         r0 = np.linalg.norm(samples, axis=1) - g
         residual_before = float(np.sqrt(np.mean(r0 * r0)))
@@ -262,76 +388,124 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
         if settings.start in ("six", "auto") and have_six:
             r6 = sp.six_position(six_means, g)
             s6, a6 = mp.triangular_from_matrix(r6.matrix)
-            start = (r6.bias, s6, a6)
+            if float(np.degrees(np.abs(a6)).max()) < settings.max_angle_deg:
+                start = (r6.bias, s6, a6)
         elif settings.start == "six":
             raise ImucalError("--start six needs all six axis-up/axis-down poses")
-        fit = _accel_fit(data, ivs, g, start, settings.use)
-        ups = np.array([(iv.accel_mean - fit.bias) @ fit.matrix.T for iv in ivs])
-        missing = mp.missing_directions(ups)
-        if fit.normal_condition > 1e8 or len(missing) > 1:
-            raise ImucalError(
-                "the poses are not diverse enough to separate bias, scale and non-orthogonality "
-                f"(normal-matrix condition {fit.normal_condition:.1e}); no pose had "
-                f"{', '.join(missing) or 'some directions'} pointing up — add poses with "
-                "those axes up")
+        fit, accel_model, model_reason, advice, candidates = _multi(
+            data, ivs, g, start, settings)
         bias, matrix, scale, angles = fit.bias, fit.matrix, fit.scale, fit.angles
         sigma = fit.sigma
         cost = fit.cost
-    _sanity(bias, scale, angles, settings)
+    _sanity(bias, scale, angles, settings, accel_model)
     cal_samples = (samples - bias) @ matrix.T
     r1 = np.linalg.norm(cal_samples, axis=1) - g
     residual_after = float(np.sqrt(np.mean(r1 * r1)))
     norms_after = np.array([np.linalg.norm((iv.accel_mean - bias) @ matrix.T) for iv in ivs])
 
-    temperature = None
-    if data.temp is not None:
-        tt = np.concatenate([data.temp[iv.start:iv.stop] for iv in ivs])
-        temperature = {"mean": float(tt.mean()), "min": float(tt.min()), "max": float(tt.max())}
-        if tt.max() - tt.min() > 2.0:
-            warnings.append(f"temperature changed by {tt.max() - tt.min():.1f} °C across the poses: "
-                            "biases drift with temperature; let the sensor warm up first")
+    temperature, t_ref = _ref_temperature(data, ivs)
+    if temperature is not None and temperature["max"] - temperature["min"] > 2.0:
+        warnings.append(f"temperature changed by {temperature['max'] - temperature['min']:.1f} "
+                        f"°C across the poses: the biases hold at {t_ref:.1f} °C (the poses' "
+                        "mean) and their 1σ includes the drift seen between poses; let the "
+                        "sensor warm up first for a steadier result")
 
-    # gyro
     ups = [(iv.accel_mean - bias) @ matrix.T for iv in ivs]
     ups = [u / np.linalg.norm(u) for u in ups]
-    gb = gyro_bias([data.gyro[iv.start:iv.stop] for iv in ivs], ups, settings.latitude_deg,
-                   settings.heading_deg, settings.clip)
-    gyro_matrix = np.eye(3)
-    gyro_sigma = None
-    gyro_method = "bias only (still intervals)"
-    gyro_resid = None
-    if settings.heading_deg is not None and len(ivs) > 1:
-        warnings.append("--heading applies the horizontal Earth rate to every pose: right only "
-                        "if no pose was turned about the vertical")
-    if settings.gyro_rotations and len(ivs) > MIN_ROTATIONS:
-        trans, u0, u1 = _transitions(data, ivs, ups)
-        if len(trans) >= MIN_ROTATIONS:
-            gf = fit_gyro_rotations(data.gyro, data.t, gb.bias, trans, u0, u1)
-            if gf.residual_rms < gf.residual_rms_start and _plausible(gf.matrix):
-                gyro_matrix, gyro_sigma = gf.matrix, gf.sigma
-                gyro_method = f"bias + scale/misalignment from {gf.transitions} rotations"
-                gyro_resid = gf.residual_rms
-            else:
-                warnings.append("the rotations between poses did not give a plausible gyro "
-                                "scale/misalignment; kept the bias only")
+    gb, gyro = _gyro_part(data, ivs, ups, settings, warnings)
     return CalibrationResult(
         method=method, gravity=g, gravity_source=g_source, intervals=ivs,
         interval_source=iv_source, multiplier=mult, accel_bias=bias, accel_matrix=matrix,
         accel_scale=scale, accel_angles=angles, accel_sigma=sigma,
         residual_before=residual_before, residual_after=residual_after,
         norms_before=norms_before, norms_after=norms_after, gyro_bias=gb.bias,
-        gyro_bias_sigma=gb.sigma, gyro_matrix=gyro_matrix, gyro_matrix_sigma=gyro_sigma,
-        gyro_method=gyro_method, earth_rate=gb.earth_rate_removed, gyro_residual=gyro_resid,
-        cost=cost, samples_used=int(len(samples)), temperature=temperature, warnings=warnings,
-        source=data.name, multi_fit=fit,
+        gyro_bias_sigma=gb.sigma, gyro_matrix=gyro["matrix"], gyro_matrix_sigma=gyro["sigma"],
+        gyro_method=gyro["method"], earth_rate=gb.earth_rate_removed,
+        gyro_residual=gyro["residual"], cost=cost, samples_used=int(len(samples)),
+        temperature=temperature, warnings=warnings, source=data.name, multi_fit=fit,
+        accel_model=accel_model, model_reason=model_reason, model_advice=advice,
+        model_candidates=candidates, init_still_s=det.init_still_s,
+        reference_temperature_c=t_ref, gyro_reason=gyro["reason"],
     )
 
 
-def _too_few(n: int, need: int, six_means: dict) -> str:
+def _tilt_deg(mean: np.ndarray) -> float:
+    u = np.abs(np.asarray(mean, float)) / np.linalg.norm(mean)
+    return float(np.degrees(np.arccos(np.clip(u.max(), -1, 1))))
+
+
+def _multi(data: ImuData, ivs: list[StillInterval], g: float, start,
+           settings: CalibrationSettings):
+    """The multi-position fit with the accelerometer model chosen by the data (or given)."""
+    n = len(ivs)
+    if settings.use == "samples":
+        m = 9 if settings.model == "auto" else int(settings.model)
+        f = _accel_fit(data, ivs, g, start, "samples", model=m)
+        return f, m, f"{mp.MODEL_NAMES[m]} fitted to every still sample", [], {}
+    stats = _stats(data, ivs)
+    models = mp.MODELS if settings.model == "auto" else (int(settings.model),)
+    if settings.model == "9" and n < settings.min_poses:
+        raise ImucalError(f"found {n} still poses; the full 9-parameter model needs at least "
+                          f"{settings.min_poses} ({settings.min_poses - n} more, --min-poses) in "
+                          "diverse orientations — record more poses, or use --model auto")
+    if settings.model == "auto" and n < settings.min_poses:
+        models = (3, 6)
+    try:
+        choice = mp.select_model(stats, g, start=start, models=models)
+    except ValueError as exc:
+        raise ImucalError(_undetermined(n, settings.model, str(exc), stats, g, start)) from None
+    ups = stats.mean / np.linalg.norm(stats.mean, axis=1, keepdims=True)
+    missing = mp.missing_directions(ups)
+    if missing and choice.model < 6 or len(missing) > 1:
+        raise ImucalError(
+            f"the {n} poses are not diverse enough to separate bias and scale: no pose had "
+            f"{', '.join(missing)} pointing up (within 60°) — add poses with those axes up "
+            f"({choice.reason})")
+    cands = {str(c.model): {"bic": None if not np.isfinite(c.bic) else c.bic,
+                            "identifiable": bool(c.identifiable), "not_determined": c.weak,
+                            "why": c.why}
+             for c in choice.candidates.values()}
+    if 9 not in models and settings.model == "auto":
+        cands["9"] = {"bic": None, "identifiable": False, "not_determined": [],
+                      "why": f"{n} poses; the full model needs at least {settings.min_poses}"}
+        choice.reason += (f"; 9: not tried ({n} poses, the full model needs "
+                          f"{settings.min_poses}, --min-poses)")
+        if not choice.advice and choice.model == 6:
+            choice.advice = [f"add {settings.min_poses - n} or more poses, some with two axes "
+                             "tilted about 45°"]
+    reason = ("chosen by the data: " if settings.model == "auto" else "as asked (--model): ") \
+        + choice.reason
+    if choice.advice:
+        reason += " — to determine the full model, " + "; ".join(choice.advice)
+    return choice.fit, choice.model, reason, choice.advice, cands
+
+
+def _undetermined(n: int, model: str, why: str, stats: mp.PoseStats, g: float, start) -> str:
+    """The refusal when the poses do not determine the (smallest) model: what to record."""
+    ups = stats.mean / np.linalg.norm(stats.mean, axis=1, keepdims=True)
+    spread = float(np.degrees(np.arccos(np.clip(ups @ ups.mean(axis=0) /
+                                                np.linalg.norm(ups.mean(axis=0)), -1, 1))).max())
+    what = "a bias-only fit" if model in ("auto", "3") else f"the {model}-parameter model"
+    advice = ""
+    if model not in ("auto", "3"):
+        try:
+            f = mp.fit_pose_stats(stats, g, start=start, model=int(model))
+            advice = "; ".join(mp.advice_for(mp.weak_parameters(f)))
+        except (np.linalg.LinAlgError, ValueError):
+            advice = ""
+    return (f"the {n} still poses do not determine {what} ({why}; the poses span only "
+            f"{spread:.0f}° around their mean direction): "
+            + (advice + ", or use --model auto" if advice else
+               "record at least 6 poses held still, each axis once pointing up and once down "
+               "(and a few tilted between axes for the full model)"))
+
+
+def _too_few(n: int, six_means: dict) -> str:
     have = ", ".join(sorted(six_means)) or "none"
-    return (f"found {n} still pose(s); multi-position calibration needs at least {need} "
-            f"({need - n} more), and six-position needs all six axis-up/down poses "
-            f"(present: {have})")
+    return (f"found {n} still pose(s); a calibration needs at least 4 (a bias + scale fit 7, "
+            f"the full model 10), in different orientations (axis up/down poses present: {have}):"
+            " record at least 6 poses held still for 2 s or more, each axis once up and once "
+            "down")
 
 
 def _check_saturation(data: ImuData, ivs: list[StillInterval]) -> None:
@@ -347,7 +521,7 @@ def _check_saturation(data: ImuData, ivs: list[StillInterval]) -> None:
                               "with a wider --accel-range")
 
 
-def _sanity(bias, scale, angles, settings: CalibrationSettings) -> None:
+def _sanity(bias, scale, angles, settings: CalibrationSettings, model: int = 9) -> None:
     if np.abs(bias).max() > mpu6050.G0:
         raise ImucalError(f"the fitted accelerometer bias {np.abs(bias).max():.2f} m/s² exceeds "
                           "1 g: wrong units or range? check --accel-unit / --accel-range")
@@ -358,8 +532,9 @@ def _sanity(bias, scale, angles, settings: CalibrationSettings) -> None:
     worst = float(np.degrees(np.abs(angles)).max())
     if worst > settings.max_angle_deg:
         raise ImucalError(f"a fitted non-orthogonality angle is {worst:.1f}°, beyond "
-                          f"{settings.max_angle_deg:g}°: the poses were probably not still or "
-                          "the data are not one sensor's")
+                          f"{settings.max_angle_deg:g}° (a real MPU-6050 has under 2°): the poses "
+                          "determine the fit but not plausibly — check that the data are one "
+                          "sensor's in one unit, or use --model 6")
 
 
 def _plausible(m: np.ndarray) -> bool:

@@ -11,7 +11,8 @@ from imucal.errors import ImucalError
 
 
 class CalibrationMethod(str, Enum):
-    """auto: multi when there are enough poses, else six; six: closed form; multi: least squares."""
+    """auto: six for exactly the six axis up/down poses, else multi; six: closed form; multi:
+    least squares."""
 
     AUTO = "auto"
     SIX = "six"
@@ -19,6 +20,15 @@ class CalibrationMethod(str, Enum):
     PREFLIGHT = "preflight"
     """The command's gyro-bias-only pre-flight calibration (:mod:`imucal.analysis.preflight`),
     not a method of :class:`CalibrationSettings`."""
+
+
+class AccelModel(str, Enum):
+    """multi: the accelerometer model — chosen by the data, or 3 / 6 / 9 parameters."""
+
+    AUTO = "auto"
+    BIAS = "3"
+    BIAS_SCALE = "6"
+    FULL = "9"
 
 
 class PoseFit(str, Enum):
@@ -39,6 +49,7 @@ class StartValues(str, Enum):
 class MultiplierSelection(str, Enum):
     """How the detector's threshold multiplier is chosen."""
 
+    MOST_POSES = "most-poses"
     PER_SAMPLE = "per-sample"
     SUMMED = "summed"
 
@@ -51,6 +62,7 @@ class CalibrationExport(str, Enum):
 
 METHODS = tuple(m.value for m in CalibrationMethod if m is not CalibrationMethod.PREFLIGHT)
 """The methods of :func:`imucal.analysis.calibrate.calibrate`."""
+MODELS = tuple(m.value for m in AccelModel)
 USES = tuple(m.value for m in PoseFit)
 STARTS = tuple(m.value for m in StartValues)
 SELECTIONS = tuple(m.value for m in MultiplierSelection)
@@ -62,7 +74,10 @@ class CalibrationSettings:
     """How to calibrate; validated on construction (ImucalError names the problem)."""
 
     method: str = "auto"
-    """auto (multi when there are enough poses, else six), six or multi."""
+    """auto (six-position for exactly the six axis-aligned poses, else multi), six or multi."""
+    model: str = "auto"
+    """multi: the accelerometer model — auto (chosen by the data), 3 (bias), 6 (bias + scale)
+    or 9 (bias + scale + non-orthogonality)."""
     use: str = "means"
     """multi: fit pose means weighted by their sample counts ("means", unbiased and as precise)
     or every still sample ("samples", the thesis' form, biased by the noise by ≈ σ²/g)."""
@@ -78,10 +93,12 @@ class CalibrationSettings:
     heading_deg: float | None = None
     """Heading of the sensor x axis, clockwise from north: also removes the horizontal Earth
     rate."""
-    window_s: float = 1.0
-    """Detector window (rounded to an odd number of samples, at least 11)."""
+    window_s: float = 0.5
+    """Detector window (rounded to an odd number of samples, at least 11); each still
+    interval is then grown back to the hold's ends (half a window at most)."""
     init_s: float = 10.0
-    """Initial still period that sets the detector threshold."""
+    """Initial still period that sets the detector threshold (shorter when the data show the
+    sensor moved earlier; at least 2 s)."""
     threshold_m2_per_s4: float | None = None
     """Absolute detector threshold, ‖var‖ in (m/s²)²; overrides init_s and the multipliers."""
     multipliers: tuple[float, ...] = tuple(range(2, 11))
@@ -89,9 +106,12 @@ class CalibrationSettings:
     min_still_s: float = 1.0
     samples_per_pose: int | None = None
     """Use only the first N samples of each still interval (imu_tk uses 100)."""
-    selection: str = "per-sample"
-    """How to pick the threshold multiplier: lowest residual per sample, or "summed" cost."""
+    selection: str = "most-poses"
+    """How to pick the threshold multiplier: the most poses, then the lowest residual per
+    sample (most-poses); the lowest residual per sample (per-sample); or the lowest summed
+    cost (summed, as imu_tk)."""
     min_poses: int = 12
+    """Poses the full 9-parameter model needs (fewer: bias + scale at most)."""
     max_angle_deg: float = 5.0
     clip: ClipSettings = DEFAULT_CLIP
     gyro_rotations: bool = True
@@ -100,12 +120,14 @@ class CalibrationSettings:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
+        if self.model not in MODELS:
+            raise ImucalError(f"--model must be one of {', '.join(MODELS)}")
         if self.use not in USES:
             raise ImucalError("--use must be samples or means")
         if self.start not in STARTS:
             raise ImucalError("--start must be auto, six or nominal")
         if self.selection not in SELECTIONS:
-            raise ImucalError("--selection must be per-sample or summed")
+            raise ImucalError(f"--selection must be one of {', '.join(SELECTIONS)}")
         if self.gravity_mps2 is not None and not 9.7 < self.gravity_mps2 < 9.9:
             raise ImucalError(f"--gravity {self.gravity_mps2} is not a value of g on Earth "
                               "(9.78–9.84 m/s²); give it in m/s²")

@@ -14,6 +14,7 @@ from rich.table import Table
 from imucal import mpu6050
 from imucal.analysis.calibrate_settings import (
     DEFAULT_CALIBRATION,
+    AccelModel,
     CalibrationExport,
     CalibrationMethod,
     MultiplierSelection,
@@ -47,11 +48,16 @@ def calibrate_cmd(
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the calibration "
                                                 "file (JSON) here.", show_default=False)] = None,
     method: Annotated[CalibrationMethod, typer.Option(
-        help="auto: multi-position when there are at least --min-poses poses, else "
-        "six-position; six: axis up/down closed form; multi: nonlinear least squares on "
+        help="auto: six-position for exactly the six axis up/down poses, else "
+        "multi-position; six: axis up/down closed form; multi: nonlinear least squares on "
         "‖C·(l − b)‖ = g; preflight: the gyro bias only, from a session standing still before "
         "take-off (motors idling allowed), by the thesis' pre-flight loop.")]
     = CalibrationMethod(DEFAULT_CALIBRATION.method),
+    model: Annotated[AccelModel, typer.Option(
+        help="multi: the accelerometer model — auto (the one the poses support, chosen by "
+        "parameter uncertainties, BIC and the residual against the noise floor), 3 (bias), 6 "
+        "(bias + scale) or 9 (bias + scale + non-orthogonality).")]
+    = AccelModel(DEFAULT_CALIBRATION.model),
     gravity: Annotated[float | None, typer.Option(help="Local gravity, m/s².")] = None,
     latitude: Annotated[float | None, typer.Option(
         help="Latitude, deg: local gravity from the normal-gravity formula, and the vertical "
@@ -69,17 +75,22 @@ def calibrate_cmd(
     = PoseFit(DEFAULT_CALIBRATION.use),
     start: Annotated[StartValues, typer.Option(help="multi start values.")] = StartValues(
         DEFAULT_CALIBRATION.start),
-    window: Annotated[float, typer.Option(help="Still detector window, s.")] = 1.0,
+    window: Annotated[float, typer.Option(help="Still detector window, s (each interval is "
+                                          "then grown back to its hold's ends).")]
+    = DEFAULT_CALIBRATION.window_s,
     init: Annotated[float, typer.Option(help="Initial still period, s, that sets the detector "
-                                        "threshold.")] = 10.0,
+                                        "threshold (shorter when the sensor moved earlier; at "
+                                        "least 2 s).")] = 10.0,
     threshold: Annotated[float | None, typer.Option(
         help="Absolute detector threshold (norm of the accelerometer variance, (m/s²)²), "
         "instead of multiples of the initial period's.")] = None,
     min_still: Annotated[float, typer.Option(help="Shortest still interval, s.")] = 1.0,
-    min_poses: Annotated[int, typer.Option(help="Poses needed for multi-position.")] = 12,
+    min_poses: Annotated[int, typer.Option(help="Poses the full 9-parameter model needs.")]
+    = DEFAULT_CALIBRATION.min_poses,
     selection: Annotated[MultiplierSelection, typer.Option(
-        help="Threshold multiplier choice: per-sample (lowest residual per sample) or summed "
-        "(lowest total cost, as imu_tk).")] = MultiplierSelection(DEFAULT_CALIBRATION.selection),
+        help="Threshold multiplier choice: most-poses (the most poses, then the lowest "
+        "residual per sample), per-sample (lowest residual per sample) or summed (lowest total "
+        "cost, as imu_tk).")] = MultiplierSelection(DEFAULT_CALIBRATION.selection),
     samples_per_pose: Annotated[int | None, typer.Option(
         help="Use only the first N samples of each still interval (imu_tk uses 100).")] = None,
     no_annotations: Annotated[bool, typer.Option(
@@ -118,7 +129,8 @@ def calibrate_cmd(
         raise ImucalError("--calibration is for --method preflight (the calibration whose gyro "
                           "bias it replaces)")
     settings = CalibrationSettings(
-        method=method.value, use=use.value, start=start.value, gravity_mps2=gravity,
+        method=method.value, model=model.value, use=use.value, start=start.value,
+        gravity_mps2=gravity,
         latitude_deg=latitude, height_m=height, heading_deg=heading, window_s=window, init_s=init,
         threshold_m2_per_s4=threshold, min_still_s=min_still, min_poses=min_poses,
         selection=selection.value, samples_per_pose=samples_per_pose,
@@ -153,8 +165,10 @@ def _pm(v: float, s: float | None, fmt: str) -> str:
 
 def _print_table(r, obj: dict) -> None:
     g0 = mpu6050.G0
-    t = Table(title=f"{escape(str(r.source))}: {r.method}-position calibration, {len(r.intervals)} poses "
-              f"({r.interval_source}), g = {r.gravity:.5f} m/s²", title_justify="left")
+    name = obj["accel"]["model_name"]
+    t = Table(title=f"{escape(str(r.source))}: {r.method}-position calibration, {name}, "
+              f"{len(r.intervals)} poses ({r.interval_source}), g = {r.gravity:.5f} m/s²",
+              title_justify="left")
     t.add_column("accelerometer")
     for ax in "xyz":
         t.add_column(ax, justify="right")
@@ -169,6 +183,12 @@ def _print_table(r, obj: dict) -> None:
     console.print(t)
     console.print(f"  |a| − g residual RMS: {r.residual_before * 1e3:.2f} mm/s² before → "
                   f"{r.residual_after * 1e3:.2f} mm/s² after ({r.samples_used:,} samples)")
+    console.print(f"  model: {r.model_reason}")
+    if r.reference_temperature_c is not None:
+        console.print(f"  biases hold at {r.reference_temperature_c:.1f} °C (the poses' mean "
+                      "temperature)")
+    if r.init_still_s is not None:
+        console.print(f"  detector threshold from the first {r.init_still_s:.1f} s (still)")
     gt = Table(title="gyroscope", title_justify="left")
     gt.add_column("")
     for ax in "xyz":
@@ -180,7 +200,8 @@ def _print_table(r, obj: dict) -> None:
     console.print(gt)
     er = {"none": "not removed (give --latitude)", "vertical": "vertical part removed",
           "full": "removed (vertical and horizontal)"}[r.earth_rate]
-    console.print(f"  gyro: {r.gyro_method}; Earth rate {er}")
+    console.print(f"  gyro: {r.gyro_method}; Earth rate {er}"
+                  + (f" ({r.gyro_reason})" if r.gyro_reason else ""))
     if "i2cdevlib" in obj:
         console.print("  i2cdevlib (paste into setup(), after mpu.initialize()):")
         for line in obj["i2cdevlib"]["arduino"]:

@@ -20,8 +20,10 @@ def simulate_cmd(
         "flight (smooth ±60° roll/pitch manoeuvres with linear acceleration and motor "
         "vibration), drone (a multirotor: idling on the ground, then hovers that keep turning, "
         "long coordinated turns, rotor vibration of 0.5–3 g at 80–250 Hz aliased by the DLPF, "
-        "a warming sensor), preflight (a multirotor standing on the ground, motors idling) or "
-        "warm-up (still while the temperature rises, for `imucal tempcal`).",
+        "a warming sensor), preflight (a multirotor standing on the ground, motors idling), "
+        "warm-up (still while the temperature rises, for `imucal tempcal`) or hand-held (a 36 s "
+        "still start, then 10 poses held by hand for 2–4 s with tremor: a first calibration "
+        "without a jig).",
         show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.mcap).",
                                          show_default=False)],
@@ -32,7 +34,8 @@ def simulate_cmd(
     duration: Annotated[float | None, typer.Option(
         help="Length in s for static (default 600), flight (default 120) and warm-up "
         "(default 2700).")] = None,
-    poses: Annotated[int | None, typer.Option(help="multi-position: number of poses.")] = None,
+    poses: Annotated[int | None, typer.Option(help="multi-position / hand-held: number of "
+                                              "poses.")] = None,
     samples_per_pose: Annotated[int | None, typer.Option(
         help="six/multi-position: samples held in each pose (the thesis used 4000).")] = None,
     dlpf: Annotated[int, typer.Option(help="DLPF_CFG 0..6 (3 = 44 Hz bandwidth).")] = 3,

@@ -73,6 +73,21 @@ class CalibrationDetails:
     temperature_c: dict | None
     warnings: tuple[str, ...]
     source: str
+    accel_model: int | None = None
+    """Accelerometer parameters fitted: 3, 6 or 9 (None: six-position closed form)."""
+    accel_model_name: str = ""
+    accel_model_reason: str = ""
+    """Why this model: the data's choice (or --model) and what the others lacked."""
+    accel_model_advice: tuple[str, ...] = ()
+    """Poses that would determine the parameters left out."""
+    accel_model_candidates: dict | None = None
+    accel_between_pose_sigma_mps2: float | None = None
+    """Scatter of the pose means beyond the noise floor (bias drift, placement)."""
+    gyro_reason: str = ""
+    reference_temperature_c: float | None = None
+    """Temperature at which the biases hold (the poses' weighted mean), °C."""
+    initial_still_s: float | None = None
+    """Still start the detector threshold came from, s."""
 
 
 @dataclass(frozen=True)
@@ -161,6 +176,12 @@ def to_json(cal: Calibration) -> dict[str, Any]:
         "angles_sigma_deg": None if s is None else np.degrees(s[6:9]).tolist(),
         "angles_names": list(ANGLE_NAMES),
         "method": d.accel_method,
+        "model": d.accel_model,
+        "model_name": d.accel_model_name,
+        "model_reason": d.accel_model_reason,
+        "model_advice": list(d.accel_model_advice),
+        "model_candidates": d.accel_model_candidates,
+        "between_pose_sigma": d.accel_between_pose_sigma_mps2,
         "cost": d.accel_cost,
     }
     obj["gyro"] = {
@@ -173,13 +194,16 @@ def to_json(cal: Calibration) -> dict[str, Any]:
         "method": d.gyro_method,
         "earth_rate_removed": d.earth_rate_removed,
         "rotation_residual_rms": d.gyro_rotation_residual_rms_rads,
+        "reason": d.gyro_reason,
     }
     obj.update({
+        "reference_temperature_c": d.reference_temperature_c,
         "poses": len(d.intervals),
         "samples": d.samples,
         "static_intervals": {
             "source": d.interval_source,
             "threshold_multiplier": d.threshold_multiplier,
+            "initial_still_s": d.initial_still_s,
             "intervals": [{"start": iv.start, "end": iv.stop - 1, "samples": iv.stop - iv.start,
                            "label": iv.label, "mean": _list(iv.accel_mean)}
                           for iv in d.intervals],

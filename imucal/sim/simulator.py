@@ -36,7 +36,7 @@ from imucal.sim.sensor_model import (
 )
 
 SCENARIOS = ("static", "six-position", "multi-position", "flight", "drone", "preflight",
-             "warm-up")
+             "warm-up", "hand-held")
 INTERNAL_RATE_HZ = 1000.0
 BLOCK = 8192
 """Internal samples generated per block (fixed, so results do not depend on how they are read)."""
@@ -50,6 +50,7 @@ _DEFAULTS = {
     "drone": (200.0, 180.0, 16, 500),  # rotor vibration, coordinated turns, turning hovers
     "preflight": (200.0, 120.0, 16, 500),  # standing on the ground, motors idling
     "warm-up": (100.0, 2700.0, 2, 250),  # 45 minutes still while the sensor warms 12 → 48 °C
+    "hand-held": (100.0, None, 2, 250),  # a still start on a table, then poses held by hand
 }
 
 _DEFAULT_WARMUP_C = {"static": 0.0, "drone": 6.0, "preflight": 6.0}
@@ -131,6 +132,8 @@ class SimSettings:
     80–250 Hz); idling on the ground, 40 % of it."""
     warmup: WarmupSettings = DEFAULT_WARMUP
     """warm-up: the temperature profile and bias(T) (other scenarios ignore it)."""
+    still_start_s: float | None = None
+    """hand-held: the still start on a table before the first pose, s (default 36)."""
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS:
@@ -282,6 +285,8 @@ class Simulation:
             return tj.pose_sequence(qs, labels, holds, moves, rng)
         if s.scenario in ("drone", "preflight"):
             return self._multirotor(s.duration_s or default_duration)
+        if s.scenario == "hand-held":
+            return self._hand_held()
         # flight
         dur = s.duration_s or default_duration
         t_takeoff = min(5.0, 0.2 * dur)
@@ -373,6 +378,38 @@ class Simulation:
         ks = w.scale_tempco_ppm_per_c * 1e-6
         return {"accel": accel, "gyro": gyro, "accel_scale_tempco": rng.uniform(-1, 1, 3) * ks,
                 "gyro_scale_tempco": rng.uniform(-1, 1, 3) * ks}
+    def _hand_held(self):
+        """A user's first calibration: the sensor still on a table (``still_start_s``, default
+        36 s), then ``poses`` (default 10) held by hand for 2–4 s each (or samples_per_pose),
+        with tremor and sway (≈ 1 deg/s) and quick moves: the six faces roughly (hand-placed,
+        a few degrees off), then tilts of 20–35° about x or y — never two axes tilted at once,
+        so the non-orthogonality between x and y is not determined."""
+        s, rng = self.settings, self.rng
+        n = s.poses or 10
+        if n < 1:
+            raise ImucalError("--poses must be at least 1")
+        faces = [(0, 0, 1), (0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)]
+        ups = []
+        for k in range(n):
+            if k < 6:
+                u = np.array(faces[k], float) + rng.normal(0, np.radians(5.0), 3)
+            else:
+                ang = rng.uniform(np.radians(20), np.radians(35)) * rng.choice([-1, 1])
+                base = np.array([0, 0, 1.0 if k % 2 == 0 else -1.0])
+                axis = np.array([1.0, 0, 0]) if (k // 2) % 2 == 0 else np.array([0, 1.0, 0])
+                u = quat.rotate(quat.from_rotvec(axis * ang), base)
+            ups.append(u / np.linalg.norm(u))
+        labels = [f"pose {i + 1}" for i in range(n)]
+        qs = [tj.q_up(u, rng.uniform(-np.pi, np.pi)) for u in ups]
+        if s.samples_per_pose:
+            holds = np.full(n, s.samples_per_pose / s.rate_hz + 0.4)
+        else:
+            holds = rng.uniform(2.0, 4.0, n)
+        moves = rng.uniform(1.5, 3.0, n)
+        lead = 36.0 if s.still_start_s is None else s.still_start_s
+        seq = tj.pose_sequence(qs, labels, holds, moves, rng, lead_in=lead)
+        # the table start and the first pose: the same attitude, but only the hand shakes
+        return tj.hand_tremor(seq, lead, rng)
 
     def _gap_mask(self) -> np.ndarray | None:
         if self.settings.gaps <= 0 or self.n_out < 200:

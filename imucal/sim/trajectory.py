@@ -8,6 +8,7 @@ the world frame (m/s², gravity excluded).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -353,3 +354,61 @@ class Multirotor:
         vib_a = level[:, None] * np.einsum("nmha,mha->na", s, self.vib_accel_amp)
         vib_g = level[:, None] * np.einsum("nmha,mha->na", s, self.vib_gyro_amp)
         return Motion(q, omega, accel, vib_a, vib_g)
+@dataclass
+class HandTremor:
+    """A hand holding the sensor after ``t0``: small rotations (physiological tremor at 8–12 Hz
+    and slow sway below 1 Hz, each a sum of sines of a body rotation vector) and a little
+    linear motion of the hand, on top of a base trajectory. Before ``t0`` (the sensor on a
+    table) the base motion is unchanged."""
+
+    base: PoseSequence
+    t0: float
+    rot_amp: np.ndarray
+    """K×3 rotation-vector amplitudes, rad."""
+    rot_freq: np.ndarray
+    """K×3, Hz."""
+    rot_phase: np.ndarray
+    pos_amp: np.ndarray
+    """M×3 hand displacement amplitudes, m (world frame)."""
+    pos_freq: np.ndarray
+    pos_phase: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return self.base.duration
+
+    @property
+    def poses(self) -> list[PoseSpan]:
+        return self.base.poses
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        t = np.asarray(t, float)
+        m = self.base.evaluate(t)
+        on = (t >= self.t0)[:, None]
+        w = 2 * np.pi * self.rot_freq
+        arg = w[None] * t[:, None, None] + self.rot_phase[None]
+        rot = np.sum(self.rot_amp[None] * np.sin(arg), axis=1) * on
+        rate = np.sum(self.rot_amp[None] * w[None] * np.cos(arg), axis=1) * on
+        q = quat.multiply(m.q, quat.from_rotvec(rot))
+        wp = 2 * np.pi * self.pos_freq
+        argp = wp[None] * t[:, None, None] + self.pos_phase[None]
+        acc = -np.sum(self.pos_amp[None] * wp[None] ** 2 * np.sin(argp), axis=1) * on
+        # small angles: the body rate of q·exp(rot) is the base rate plus d(rot)/dt
+        return Motion(q, m.omega + rate, m.accel + acc)
+
+
+def hand_tremor(base: PoseSequence, t0: float, rng: np.random.Generator,
+                tremor_dps: float = 0.7, sway_dps: float = 0.7,
+                hand_mm: float = 0.1) -> HandTremor:
+    """Tremor and sway with RMS body rates of about ``tremor_dps`` and ``sway_dps`` (deg/s;
+    together ≈ 1 deg/s) and hand motion of about ``hand_mm`` (mm)."""
+    f_tremor = rng.uniform(8.0, 12.0, (3, 3))
+    f_sway = rng.uniform(0.2, 1.0, (3, 3))
+    freq = np.concatenate([f_tremor, f_sway])
+    rates = np.concatenate([np.full((3, 3), tremor_dps), np.full((3, 3), sway_dps)])
+    # a sine of amplitude A at f has RMS rate 2πfA/√2; three per axis share the RMS
+    amp = np.radians(rates) * math.sqrt(2.0 / 3.0) / (2 * np.pi * freq)
+    pos_f = rng.uniform(1.0, 3.0, (2, 3))
+    pos_a = np.full((2, 3), hand_mm * 1e-3 / math.sqrt(2.0))
+    return HandTremor(base, t0, amp, freq, rng.uniform(0, 2 * np.pi, (6, 3)), pos_a, pos_f,
+                      rng.uniform(0, 2 * np.pi, (2, 3)))
