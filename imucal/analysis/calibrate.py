@@ -122,11 +122,11 @@ class CalibrationResult:
             accel_between_pose_sigma_mps2=None if self.multi_fit is None
             else self.multi_fit.between_pose_sigma,
             gyro_reason=self.gyro_reason,
-            reference_temperature_c=self.reference_temperature_c,
             initial_still_s=self.init_still_s,
         )
         return Calibration(self.accel_bias, self.accel_matrix, self.gyro_bias, self.gyro_matrix,
-                           self.gravity, details)
+                           self.gravity, details,
+                           reference_temperature_c=self.reference_temperature_c)
 
     def to_json(self) -> dict:
         """The calibration file object (docs/conventions.md §3.3) with imucal's extra keys."""

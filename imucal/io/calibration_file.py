@@ -84,8 +84,6 @@ class CalibrationDetails:
     accel_between_pose_sigma_mps2: float | None = None
     """Scatter of the pose means beyond the noise floor (bias drift, placement)."""
     gyro_reason: str = ""
-    reference_temperature_c: float | None = None
-    """Temperature at which the biases hold (the poses' weighted mean), °C."""
     initial_still_s: float | None = None
     """Still start the detector threshold came from, s."""
 
@@ -197,7 +195,6 @@ def to_json(cal: Calibration) -> dict[str, Any]:
         "reason": d.gyro_reason,
     }
     obj.update({
-        "reference_temperature_c": d.reference_temperature_c,
         "poses": len(d.intervals),
         "samples": d.samples,
         "static_intervals": {
