@@ -39,6 +39,7 @@ def _root(
 
 def _register() -> None:
     from imucal.commands import (
+        batch,
         calibrate,
         capture,
         drift,
@@ -54,7 +55,7 @@ def _register() -> None:
     )
 
     for module in (capture, simulate, import_log, info, calibrate, tempcal, drift, fuse, report,
-                   export, repair, replay):
+                   export, repair, replay, batch):
         module.register(app)
 
 

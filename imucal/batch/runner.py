@@ -1,0 +1,201 @@
+"""Run one command over many files on Dask: a local cluster of worker processes, or an existing
+scheduler (docs/batch.md).
+
+Dask is imported here only, inside the functions that use it (``import imucal`` stays light).
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from imucal.errors import ImucalError
+
+INPUT_SUFFIXES = (".mcap", ".csv", ".ulg", ".bin", ".db3")
+"""What a directory contributes: sessions, CSVs and flight logs (ROS 2 bag folders, recognised by
+their metadata.yaml, are taken whole)."""
+
+RETRIES = 2
+"""How often Dask re-runs a task that raised (a file's own errors never raise: they are rows)."""
+
+SAME_AS_HERE_ENVIRON = {"MALLOC_TRIM_THRESHOLD_": 65536}
+"""Local workers' ``distributed.nanny.pre-spawn-environ``: Dask's default also pins OpenBLAS/MKL/
+OpenMP to one thread, and a BLAS with another thread count sums in another order, so the last
+digits of a fit would differ from the single-file command's. Local workers keep this process's
+BLAS settings instead: a row is then the single-file command's JSON to the last digit."""
+
+ALLOWED_FAILURES = 3
+"""How often a task may be on a worker that died before Dask gives up on it (Dask's
+``distributed.scheduler.allowed-failures``); the file then becomes an error row."""
+
+
+@dataclass(frozen=True)
+class BatchSettings:
+    """Where a batch runs: ``workers`` local worker processes (None: one per core; 0: serially in
+    this process), or the Dask scheduler at ``scheduler_address`` (tcp://host:8786)."""
+
+    workers: int | None = None
+    scheduler_address: str | None = None
+    retries: int = RETRIES
+
+    def __post_init__(self) -> None:
+        if self.workers is not None and self.workers < 0:
+            raise ImucalError("--workers must be 0 (serial, in this process) or more")
+        if self.workers is not None and self.scheduler_address is not None:
+            raise ImucalError("give --workers or --scheduler, not both")
+        if self.scheduler_address is not None and "://" not in self.scheduler_address and \
+                ":" not in self.scheduler_address:
+            raise ImucalError(f"--scheduler {self.scheduler_address}: give the scheduler's "
+                              "address, e.g. tcp://host:8786")
+
+
+DEFAULT_BATCH = BatchSettings()
+
+
+def expand_inputs(patterns: Iterable[str | Path]) -> list[Path]:
+    """Files from globs, directories (their recordings, recursively, in name order) and plain
+    paths, each once, in the order given. A pattern that matches nothing is an error."""
+    out: list[Path] = []
+    seen: set[str] = set()
+
+    def add(p: Path) -> None:
+        key = os.path.normpath(os.path.abspath(p))
+        if key not in seen:
+            seen.add(key)
+            out.append(p)
+
+    for pat in patterns:
+        s = str(pat)
+        matches = sorted(glob.glob(s, recursive=True)) if glob.has_magic(s) else [s]
+        if not matches:
+            raise ImucalError(f"{s}: matches no file (check the pattern, or quote it so the "
+                              "shell does not expand it first)")
+        for m in matches:
+            p = Path(m)
+            if p.is_dir() and not (p / "metadata.yaml").exists():
+                found = [q for q in sorted(p.rglob("*")) if _is_recording(q)]
+                if not found:
+                    raise ImucalError(f"{p}: holds no recordings ({', '.join(INPUT_SUFFIXES)} "
+                                      "or ROS 2 bag folders)")
+                for q in found:
+                    add(q)
+            elif not p.exists():
+                raise ImucalError(f"{p}: no such file or folder")
+            else:
+                add(p)
+    if not out:
+        raise ImucalError("no input files: give sessions, logs, CSVs, folders or globs")
+    return out
+
+
+def _is_recording(p: Path) -> bool:
+    if p.name.startswith("."):
+        return False
+    if p.is_dir():
+        return (p / "metadata.yaml").exists()
+    if p.parent.joinpath("metadata.yaml").exists():
+        return False  # a bag's own files: the bag folder is the recording
+    return p.suffix.lower() in INPUT_SUFFIXES
+
+
+def report_paths(files: list[Path], report_dir: Path) -> list[Path]:
+    """One report file per input in ``report_dir``: the input's name, made unique."""
+    used: dict[str, int] = {}
+    out = []
+    for f in files:
+        stem = f.name if f.is_dir() else f.stem
+        n = used.get(stem, 0)
+        used[stem] = n + 1
+        out.append(report_dir / (f"{stem}.html" if n == 0 else f"{stem}-{n + 1}.html"))
+    return out
+
+
+def run_batch(command: str, files: list[Path], options: dict[str, Any],
+              settings: BatchSettings = DEFAULT_BATCH,
+              report_files: list[Path] | None = None,
+              on_result: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Run ``command`` on every file; the batch document ``{"results": [...], "failed": N}``
+    with the rows in the order of ``files`` (see :func:`imucal.batch.tasks.run_file`), and
+    ``cluster`` saying where it ran. ``on_result`` is called as each file finishes."""
+    from imucal.batch.tasks import command_function, run_file
+
+    command_function(command)  # an unknown command fails before a cluster starts
+    reports = [None if report_files is None else str(p) for p in
+               (report_files or [None] * len(files))]
+    jobs = [(str(f), r) for f, r in zip(files, reports, strict=True)]
+    rows: list[dict[str, Any] | None] = [None] * len(jobs)
+    if settings.workers == 0 and settings.scheduler_address is None:
+        for i, (f, r) in enumerate(jobs):
+            rows[i] = run_file(command, f, options, r)
+            if on_result is not None:
+                on_result(rows[i])
+        where = {"kind": "serial", "workers": 0}
+    else:
+        where = _run_on_dask(command, jobs, options, settings, rows, on_result)
+    done = [r for r in rows if r is not None]
+    return {"command": command, "results": done,
+            "failed": sum(1 for r in done if not r["ok"]), "cluster": where}
+
+
+def _run_on_dask(command: str, jobs: list[tuple[str, str | None]], options: dict[str, Any],
+                 settings: BatchSettings, rows: list[dict[str, Any] | None],
+                 on_result: Callable[[dict[str, Any]], None] | None) -> dict[str, Any]:
+    import dask
+    from distributed import Client, as_completed
+
+    from imucal.batch.tasks import run_file
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                          "distributed.nanny.pre-spawn-environ": SAME_AS_HERE_ENVIRON}):
+        cluster = None
+        if settings.scheduler_address is not None:
+            try:
+                client = Client(settings.scheduler_address, timeout="10s")
+            except OSError as exc:
+                raise ImucalError(f"--scheduler {settings.scheduler_address}: cannot reach a "
+                                  f"Dask scheduler there ({_one_line(exc)}); start one with "
+                                  "`dask scheduler` (docs/batch.md)") from None
+            where = {"kind": "scheduler", "address": settings.scheduler_address}
+        else:
+            from distributed import LocalCluster
+
+            n = settings.workers or os.cpu_count() or 1
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=50)
+            client = Client(cluster)
+            where = {"kind": "local", "workers": n}
+        try:
+            if where["kind"] == "scheduler":
+                where["workers"] = len(client.nthreads())
+            futures = {}
+            for i, (f, r) in enumerate(jobs):
+                fut = client.submit(run_file, command, f, options, r, pure=False,
+                                    retries=settings.retries, key=f"imucal-{command}-{i}-"
+                                    f"{os.getpid()}-{id(jobs)}")
+                futures[fut] = i
+            for fut in as_completed(futures):
+                i = futures[fut]
+                try:
+                    row = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a dead worker, after Dask's retries
+                    row = {"file": jobs[i][0], "ok": False,
+                           "error": f"the task failed on the cluster: {type(exc).__name__}: "
+                                    f"{_one_line(exc)}",
+                           "batch": {"board": {"id": f"file:{Path(jobs[i][0]).name}",
+                                               "source": "file name"}, "warnings": []}}
+                rows[i] = row
+                if on_result is not None:
+                    on_result(row)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return where
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())

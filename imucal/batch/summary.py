@@ -1,0 +1,203 @@
+"""The batch summary: key numbers of every file, grouped by board, and the outliers across boards.
+
+A board's value of a parameter is the median over its sessions. Across boards, a value is an
+outlier when its robust z-score ``0.6745·(x − median)/MAD`` exceeds :data:`OUTLIER_Z` in
+magnitude (Iglewicz & Hoaglin's modified z-score; MAD: the median absolute deviation from the
+median), judged only with at least :data:`MIN_BOARDS` boards. Median and MAD are not pulled by the
+outliers themselves, as a mean and standard deviation would be.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+OUTLIER_Z = 3.5
+MIN_BOARDS = 3
+G0 = 9.80665
+DEG = 180.0 / math.pi
+
+XYZ = ("x", "y", "z")
+
+
+def _axes(prefix: str, path: tuple[str, ...]) -> list[tuple[str, tuple]]:
+    return [(f"{prefix}_{a}", (*path, i)) for i, a in enumerate(XYZ)]
+
+
+KEY_NUMBERS: dict[str, list[tuple[str, tuple]]] = {
+    "calibrate": [*_axes("accel_bias", ("accel", "bias")),
+                  *_axes("accel_scale", ("accel", "scale")),
+                  ("accel_residual_rms", ("accel", "residual_rms")),
+                  *_axes("gyro_bias", ("gyro", "bias")),
+                  *_axes("gyro_scale", ("gyro", "scale"))],
+    "drift": [*_axes("accel_mean", ("accel", "mean")),
+              *_axes("accel_noise_density", ("accel", "noise_density")),
+              *_axes("accel_bias_instability", ("accel", "bias_instability")),
+              *_axes("gyro_mean", ("gyro", "mean")),
+              *_axes("gyro_noise_density", ("gyro", "noise_density")),
+              *_axes("gyro_bias_instability", ("gyro", "bias_instability"))],
+    "fuse": [("inclination_rmse_deg", ("inclination_rmse_deg",)),
+             *_axes("gyro_bias_estimate", ("gyro_bias_estimate",)),
+             *_axes("inflight_drift_mean", ("inflight_drift", "mean"))],
+    "tempcal": [*_axes("accel_residual_rms", ("temperature_model", "accel", "residual_rms")),
+                *_axes("accel_spread_after", ("temperature_model", "accel", "spread_after")),
+                *_axes("gyro_residual_rms", ("temperature_model", "gyro", "residual_rms")),
+                *_axes("gyro_spread_after", ("temperature_model", "gyro", "spread_after"))],
+}
+"""Per command: parameter name → where it sits in the command's JSON (SI units)."""
+
+UNITS = {"accel_bias": "m/s²", "accel_mean": "m/s²", "accel_residual_rms": "m/s²",
+         "accel_spread_after": "m/s²", "accel_noise_density": "m/s²/√Hz",
+         "accel_bias_instability": "m/s²", "gyro_bias": "rad/s", "gyro_mean": "rad/s",
+         "gyro_noise_density": "rad/s/√Hz", "gyro_bias_instability": "rad/s",
+         "gyro_residual_rms": "rad/s", "gyro_spread_after": "rad/s",
+         "gyro_bias_estimate": "rad/s", "inflight_drift_mean": "rad/s",
+         "inclination_rmse_deg": "deg", "accel_scale": "", "gyro_scale": ""}
+
+DISPLAY: dict[str, list[tuple[str, str, float, str]]] = {
+    "calibrate": [("acc bias x mg", "accel_bias_x", 1e3 / G0, "%.2f"),
+                  ("y", "accel_bias_y", 1e3 / G0, "%.2f"),
+                  ("z", "accel_bias_z", 1e3 / G0, "%.2f"),
+                  ("acc scale err x %", "accel_scale_x", 100.0, "%.3f"),
+                  ("y", "accel_scale_y", 100.0, "%.3f"),
+                  ("z", "accel_scale_z", 100.0, "%.3f"),
+                  ("resid mm/s²", "accel_residual_rms", 1e3, "%.2f"),
+                  ("gyro bias x °/s", "gyro_bias_x", DEG, "%.4f"),
+                  ("y", "gyro_bias_y", DEG, "%.4f"),
+                  ("z", "gyro_bias_z", DEG, "%.4f")],
+    "drift": [("gyro ND x °/s/√Hz", "gyro_noise_density_x", DEG, "%.5f"),
+              ("y", "gyro_noise_density_y", DEG, "%.5f"),
+              ("z", "gyro_noise_density_z", DEG, "%.5f"),
+              ("acc ND x µg/√Hz", "accel_noise_density_x", 1e6 / G0, "%.1f"),
+              ("y", "accel_noise_density_y", 1e6 / G0, "%.1f"),
+              ("z", "accel_noise_density_z", 1e6 / G0, "%.1f"),
+              ("gyro mean x °/s", "gyro_mean_x", DEG, "%.4f"),
+              ("y", "gyro_mean_y", DEG, "%.4f"),
+              ("z", "gyro_mean_z", DEG, "%.4f")],
+    "fuse": [("incl. RMSE °", "inclination_rmse_deg", 1.0, "%.3f"),
+             ("gyro bias x °/s", "gyro_bias_estimate_x", DEG, "%.4f"),
+             ("y", "gyro_bias_estimate_y", DEG, "%.4f"),
+             ("z", "gyro_bias_estimate_z", DEG, "%.4f")],
+    "tempcal": [("gyro resid x °/s", "gyro_residual_rms_x", DEG, "%.4f"),
+                ("y", "gyro_residual_rms_y", DEG, "%.4f"),
+                ("z", "gyro_residual_rms_z", DEG, "%.4f"),
+                ("acc resid x mg", "accel_residual_rms_x", 1e3 / G0, "%.3f"),
+                ("y", "accel_residual_rms_y", 1e3 / G0, "%.3f"),
+                ("z", "accel_residual_rms_z", 1e3 / G0, "%.3f")],
+}
+
+
+def _get(obj: Any, path: tuple) -> float | None:
+    for p in path:
+        try:
+            obj = obj[p]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return float(obj) if isinstance(obj, (int, float)) and not isinstance(obj, bool) and \
+        math.isfinite(obj) else None
+
+
+def key_numbers(command: str, row: dict[str, Any]) -> dict[str, float]:
+    """The key numbers of one file's row (SI; missing or null terms left out)."""
+    if not row.get("ok"):
+        return {}
+    if command == "report":
+        return {k: float(v) for k, v in (row.get("summary") or {}).items()
+                if isinstance(v, float) and math.isfinite(v)}
+    out = {}
+    for name, path in KEY_NUMBERS[command]:
+        v = _get(row, path)
+        if v is not None:
+            out[name] = v
+    return out
+
+
+def robust_z(values: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """(median, MAD, modified z-scores) of ``values``; with MAD = 0 a value off the median has
+    an infinite score (the others all agree exactly)."""
+    med = float(np.median(values))
+    mad = float(np.median(np.abs(values - med)))
+    dev = values - med
+    if mad > 0:
+        z = 0.6745 * dev / mad
+    else:
+        z = np.where(dev == 0, 0.0, np.copysign(np.inf, dev))
+    return med, mad, z
+
+
+def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """``values`` (file → key numbers), ``boards`` (each board's files and median values),
+    ``outliers`` (board, parameter, value, median, MAD, robust_z) and ``parameters`` (name →
+    unit) for a batch's rows."""
+    values = {r["file"]: key_numbers(command, r) for r in rows}
+    boards: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        b = r["batch"]["board"]
+        entry = boards.setdefault(b["id"], {"board": b["id"], "source": b["source"],
+                                            "files": [], "failed": 0, "values": {}})
+        entry["files"].append(r["file"])
+        if not r["ok"]:
+            entry["failed"] += 1
+    for entry in boards.values():
+        per: dict[str, list[float]] = {}
+        for f in entry["files"]:
+            for k, v in values[f].items():
+                per.setdefault(k, []).append(v)
+        entry["values"] = {k: float(np.median(v)) for k, v in per.items()}
+    names = sorted({k for b in boards.values() for k in b["values"]},
+                   key=lambda k: _order(command, k))
+    outliers = []
+    stats = {}
+    for name in names:
+        have = [(b["board"], b["values"][name]) for b in boards.values() if name in b["values"]]
+        if len(have) < MIN_BOARDS:
+            continue
+        x = np.array([v for _, v in have])
+        med, mad, z = robust_z(x)
+        stats[name] = {"median": med, "mad": mad, "boards": len(have)}
+        for (board, v), zi in zip(have, z, strict=True):
+            if abs(zi) > OUTLIER_Z:
+                outliers.append({"board": board, "parameter": name, "value": v, "median": med,
+                                 "mad": mad, "robust_z": float(zi) if math.isfinite(zi) else
+                                 (1e308 if zi > 0 else -1e308)})
+    return {"values": values, "boards": list(boards.values()), "outliers": outliers,
+            "statistics": stats,
+            "parameters": {n: UNITS.get(n.rsplit("_", 1)[0] if n[-2:] in ("_x", "_y", "_z")
+                                        else n, "") for n in names},
+            "outlier_rule": f"|0.6745·(x − median)/MAD| > {OUTLIER_Z} across ≥ {MIN_BOARDS} "
+                            "boards (each board: the median of its sessions)"}
+
+
+def _order(command: str, name: str) -> tuple[int, str]:
+    known = [n for n, _ in KEY_NUMBERS.get(command, [])]
+    return (known.index(name), name) if name in known else (len(known), name)
+
+
+def display_columns(command: str, doc: dict[str, Any]) -> list[tuple[str, str, float, str]]:
+    """The table's columns: (label, parameter, scale, format)."""
+    if command in DISPLAY:
+        return DISPLAY[command]
+    names = list(doc.get("parameters", {}))
+    return [(n, n, 1.0, "%.4g") for n in names[:8]]
+
+
+def write_summary_csv(path: str | Path, doc: dict[str, Any]) -> None:
+    """One row per file: file, board, ok, error, then every key number (SI) and, per number, the
+    board's outlier flag (``outlier``: the parameters flagged for its board)."""
+    names = list(doc["parameters"])
+    flagged: dict[str, list[str]] = {}
+    for o in doc["outliers"]:
+        flagged.setdefault(o["board"], []).append(o["parameter"])
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["file", "board", "ok", "error", *names, "outliers"])
+        for r in doc["results"]:
+            board = r["batch"]["board"]["id"]
+            vals = doc["values"].get(r["file"], {})
+            w.writerow([r["file"], board, "true" if r["ok"] else "false", r["error"] or "",
+                        *[repr(vals[n]) if n in vals else "" for n in names],
+                        " ".join(flagged.get(board, []))])

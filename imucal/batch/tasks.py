@@ -1,0 +1,186 @@
+"""One file of a batch: the single-file command run in its ``--json`` mode, as a Dask task.
+
+A task runs the command's own function (``imucal.commands.<name>``) with ``json_out=True`` and
+takes the one JSON object it prints on stdout (docs/conventions.md §3: with ``--json`` a command
+prints exactly one JSON object and nothing else). So a batch row holds exactly what
+``imucal <command> FILE --json`` prints — same options, same library call, same numbers — and
+the command stays the only place its options and its JSON are defined.
+
+A bad file is not an exception of the task: it becomes a row with ``ok: false`` and the one-line
+message the command would have printed (the same wording as the error boundary, imucal/cli.py).
+Only a dead worker fails a task, and Dask then retries it elsewhere (imucal/batch/runner.py).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import os
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "calibrate": ("imucal.commands.calibrate", "calibrate_cmd"),
+    "drift": ("imucal.commands.drift", "drift_cmd"),
+    "fuse": ("imucal.commands.fuse", "fuse_cmd"),
+    "tempcal": ("imucal.commands.tempcal", "tempcal_cmd"),
+    "report": ("imucal.commands.report", "report_cmd"),
+}
+"""The commands a batch runs: module and function of each single-file command."""
+
+PER_FILE_OUTPUTS: dict[str, tuple[str, ...]] = {
+    "calibrate": ("output",),
+    "drift": ("kalibr",),
+    "fuse": ("output",),
+    "tempcal": ("output", "ardupilot", "px4"),
+    "report": ("output", "summary"),
+}
+"""Options that name one output file: a batch cannot give every file the same one, so they are
+not batch options (``batch report`` writes each board's report into ``--report-dir``)."""
+
+
+ROW_KEYS = frozenset({"file", "ok", "error", "batch"})
+"""A batch row's own keys; the rest of the row is the command's JSON object."""
+
+
+def command_function(command: str):
+    """The single-file command's function (its signature holds the command's options)."""
+    import importlib
+
+    if command not in COMMANDS:
+        from imucal.errors import ImucalError
+
+        raise ImucalError(f"batch runs {', '.join(COMMANDS)}, not {command!r}")
+    module, name = COMMANDS[command]
+    return getattr(importlib.import_module(module), name)
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+def _error_text(exc: BaseException) -> str:
+    """The one line the error boundary (imucal/cli.py) prints for this exception."""
+    from imucal.errors import ImucalError
+
+    if isinstance(exc, ImucalError):
+        return _one_line(exc)
+    if isinstance(exc, OSError):
+        from imucal.io.output import describe_os_error
+
+        return _one_line(describe_os_error(exc))
+    if isinstance(exc, MemoryError):
+        return "out of memory; process a shorter session or fewer samples"
+    if isinstance(exc, RecursionError):
+        return "an input is nested too deeply to read"
+    click_error = _click_message(exc)
+    if click_error is not None:
+        return click_error
+    return f"internal error: {type(exc).__name__}: {_one_line(exc)}"
+
+
+def _click_message(exc: BaseException) -> str | None:
+    try:
+        from typer._click import exceptions
+    except ImportError:  # Typer that uses click itself
+        from click import exceptions  # type: ignore[no-redef]
+    if isinstance(exc, exceptions.ClickException):
+        return _one_line(exc.format_message())
+    return None
+
+
+def run_file(command: str, path: str, options: dict[str, Any],
+             report_path: str | None = None) -> dict[str, Any]:
+    """Run ``imucal <command> path --json`` with ``options`` (the command function's keyword
+    arguments) in this process; the batch row for the file.
+
+    The row: ``file``, ``ok``, ``error`` (the one-line message, or None), ``batch``
+    (``board``: see :func:`imucal.batch.identity.board_identity`; ``warnings``: what the
+    command printed on stderr, one line each; ``seconds``: the task's own time; ``worker``: its
+    process id), and then the keys of the command's JSON object (for ``report``: ``report``, the
+    report file, and ``summary``, its summary numbers)."""
+    t0 = time.perf_counter()
+    out, err = io.StringIO(), io.StringIO()
+    obj: dict[str, Any] = {}
+    error: str | None = None
+    notes: list[str] = []
+    try:
+        fn = command_function(command)
+        kwargs = dict(options)
+        if command == "report":
+            if report_path is None:
+                raise ValueError("batch report needs a report path per file")
+            summary = str(Path(report_path).with_suffix(".summary.csv"))
+            kwargs.update(output=Path(report_path), summary=Path(summary))
+        else:
+            kwargs["json_out"] = True
+        with warnings.catch_warnings(record=True) as caught, \
+                contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            warnings.simplefilter("always")
+            fn(Path(path), **kwargs)
+        notes = _stderr_lines(err.getvalue()) + [
+            _one_line(w.message) for w in caught if _is_user_warning(w.category)]
+        if command == "report":
+            obj = {"report": report_path, "summary": read_summary(summary)}
+        else:
+            obj = _the_json_object(out.getvalue())
+    except Exception as exc:  # noqa: BLE001 - every failure of a file is its row's error
+        error = _error_text(exc)
+        notes = _stderr_lines(err.getvalue())
+    if error is None:
+        from imucal.batch.identity import board_identity
+
+        board = board_identity(path, options)
+    else:
+        board = {"id": f"file:{Path(path).name}", "source": "file name"}
+    clash = ROW_KEYS.intersection(obj)
+    if clash:  # never: the commands' JSON has none of these keys
+        raise RuntimeError(f"{command} --json has the batch row's keys {sorted(clash)}")
+    return {"file": path, "ok": error is None, "error": error,
+            "batch": {"board": board, "warnings": notes,
+                      "seconds": time.perf_counter() - t0, "worker": os.getpid()},
+            **obj}
+
+
+def command_json(row: dict[str, Any]) -> dict[str, Any]:
+    """What ``imucal <command> FILE --json`` printed, from a batch row."""
+    return {k: v for k, v in row.items() if k not in ROW_KEYS}
+
+
+def _is_user_warning(category: type[Warning]) -> bool:
+    from imucal.errors import ImucalWarning
+
+    return issubclass(category, ImucalWarning)
+
+
+def _stderr_lines(text: str) -> list[str]:
+    lines = [_one_line(s) for s in text.splitlines() if s.strip()]
+    return [s.removeprefix("warning: ") for s in lines]
+
+
+def _the_json_object(text: str) -> dict[str, Any]:
+    text = text.strip()
+    obj = json.loads(text)
+    if not isinstance(obj, dict):
+        raise ValueError("the command printed JSON that is not one object")
+    return obj
+
+
+def read_summary(path: str) -> dict[str, float | str]:
+    """The numbers of a report's ``--summary`` CSV (imucal/report/session_report.py), keyed
+    ``table.name[.axis]``; the gain-sweep grid is left out (its best value is kept)."""
+    out: dict[str, float | str] = {}
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            if r["table"] == "sweep" and "=" in r["name"]:
+                continue
+            key = f"{r['table']}.{r['name']}" + (f".{r['axis']}" if r["axis"] else "")
+            try:
+                out[key] = float(r["value"])
+            except ValueError:
+                out[key] = r["value"]
+    return out

@@ -1,0 +1,191 @@
+"""`imucal batch calibrate|drift|fuse|tempcal|report`: one command over many recordings on Dask.
+
+Each batch subcommand takes the single-file command's own options (its signature, read from the
+command's function: one definition of every option), minus those that name one output file,
+plus where to run and what to write (docs/batch.md)."""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from imucal.commands.common import console, err_console
+from imucal.errors import ImucalError
+
+batch_app = typer.Typer(
+    name="batch", no_args_is_help=True, add_completion=False,
+    help="Run calibrate, drift, fuse, tempcal or report over many recordings (globs and folders "
+    "expand) on a local Dask cluster or an existing Dask scheduler; one table (or --json "
+    "document, -o summary.csv / summary.html) with the outliers across boards flagged.")
+
+Sessions = Annotated[list[Path], typer.Argument(
+    help="Sessions, flight logs, CSVs, folders (searched recursively) or globs (quoted).",
+    show_default=False)]
+Workers = Annotated[int | None, typer.Option(
+    "--workers", help="Local Dask worker processes (default: one per core; 0: run serially in "
+    "this process).", rich_help_panel="Batch", show_default=False)]
+Scheduler = Annotated[str | None, typer.Option(
+    "--scheduler", help="An existing Dask scheduler, e.g. tcp://host:8786 (`dask scheduler` + "
+    "`dask worker`; docs/batch.md).", rich_help_panel="Batch", show_default=False)]
+SummaryOut = Annotated[Path | None, typer.Option(
+    "-o", "--output", help="Write the summary: summary.csv (one row per file) or summary.html "
+    "(distributions across boards, outliers named).", rich_help_panel="Batch",
+    show_default=False)]
+BatchJson = Annotated[bool, typer.Option(
+    "--json", help="Print one JSON document {results: [...], failed: N, ...} on stdout.",
+    rich_help_panel="Batch")]
+ReportDir = Annotated[Path, typer.Option(
+    "--report-dir", help="report: the folder for each file's own report (NAME.html and "
+    "NAME.summary.csv).", rich_help_panel="Batch")]
+
+_BATCH_PARAMS = ("sessions", "workers", "scheduler", "summary_output", "batch_json",
+                 "report_dir")
+
+
+def _batch_command(command: str):
+    """The batch subcommand for ``command``: its options are the single-file command's."""
+    from imucal.batch.tasks import PER_FILE_OUTPUTS, command_function
+
+    single = command_function(command)
+    sig = inspect.signature(single, eval_str=True)
+    skip = {"session", "json_out", *PER_FILE_OUTPUTS[command]}
+    kw = inspect.Parameter.KEYWORD_ONLY
+    params = [inspect.Parameter("sessions", kw, annotation=Sessions)]
+    params += [p.replace(kind=kw) for name, p in sig.parameters.items() if name not in skip]
+    params += [inspect.Parameter("workers", kw, annotation=Workers, default=None),
+               inspect.Parameter("scheduler", kw, annotation=Scheduler, default=None),
+               inspect.Parameter("summary_output", kw, annotation=SummaryOut, default=None),
+               inspect.Parameter("batch_json", kw, annotation=BatchJson, default=False)]
+    if command == "report":
+        params.append(inspect.Parameter("report_dir", kw, annotation=ReportDir,
+                                        default=Path("reports")))
+
+    def run(**kwargs: Any) -> None:
+        batch = {k: kwargs.pop(k) for k in _BATCH_PARAMS if k in kwargs}
+        _run(command, kwargs, **batch)
+
+    run.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    first = inspect.cleandoc(single.__doc__ or "").split("\n\n")[0]
+    run.__doc__ = (f"`imucal {command}` on every file: {first}\n\nOne Dask task per file; "
+                   "each row is exactly what the single-file command prints with --json. Exit "
+                   "code 1 when any file failed.")
+    run.__name__ = f"batch_{command}"
+    return run
+
+
+def _run(command: str, options: dict[str, Any], sessions: list[Path], workers: int | None,
+         scheduler: str | None, summary_output: Path | None, batch_json: bool,
+         report_dir: Path | None = None) -> None:
+    from imucal.batch.runner import BatchSettings, expand_inputs, report_paths
+    from imucal.batch.summary import summarise
+    from imucal.io.output import check_outputs
+
+    settings = BatchSettings(workers=workers, scheduler_address=scheduler)
+    if summary_output is not None and summary_output.suffix.lower() not in (".csv", ".html",
+                                                                            ".htm"):
+        raise ImucalError("-o must end in .csv or .html")
+    files = expand_inputs(sessions)
+    inputs = [*files, *(v for v in options.values() if isinstance(v, Path))]
+    reports = None
+    if command == "report":
+        assert report_dir is not None
+        reports = report_paths(files, report_dir)
+        check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in reports}},
+                      inputs)
+        report_dir.mkdir(parents=True, exist_ok=True)
+    else:
+        check_outputs({"-o": summary_output}, inputs)
+    doc = _with_progress(command, files, options, settings, reports, quiet=batch_json)
+    doc.update(summarise(command, doc["results"]))
+    if summary_output is not None:
+        _write_summary(summary_output, command, doc)
+    if batch_json:
+        from imucal.commands.common import print_json
+
+        print_json(doc)
+    else:
+        _print(command, doc)
+        if summary_output is not None:
+            console.print(f"[green]wrote[/] {escape(str(summary_output))}")
+    if doc["failed"]:
+        raise typer.Exit(1)
+
+
+def _with_progress(command: str, files: list[Path], options: dict[str, Any], settings,
+                   reports, quiet: bool) -> dict[str, Any]:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from imucal.batch.runner import run_batch
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=err_console, disable=quiet,
+                  transient=False) as prog:
+        task = prog.add_task(f"batch {command}", total=len(files))
+
+        def done(row: dict[str, Any]) -> None:
+            prog.advance(task)
+            if not row["ok"]:
+                prog.console.print(f"[red]failed:[/] {escape(row['file'])}: "
+                                   f"{escape(str(row['error']))}")
+
+        return run_batch(command, files, options, settings, reports, done)
+
+
+def _write_summary(path: Path, command: str, doc: dict[str, Any]) -> None:
+    from imucal.batch.summary import write_summary_csv
+    from imucal.io.output import atomic_output
+
+    with atomic_output(path) as tmp:
+        if path.suffix.lower() == ".csv":
+            write_summary_csv(tmp, doc)
+        else:
+            from imucal.report.batch_report import write_batch_html
+
+            write_batch_html(tmp, command, doc, base=path.parent)
+
+
+def _print(command: str, doc: dict[str, Any]) -> None:
+    from imucal.batch.summary import display_columns
+
+    cols = display_columns(command, doc)
+    t = Table(title=f"batch {command}: {len(doc['results'])} files, {len(doc['boards'])} "
+              f"boards, {doc['failed']} failed", title_justify="left")
+    t.add_column("board")
+    t.add_column("file")
+    for label, _key, _scale, _fmt in cols:
+        t.add_column(label, justify="right")
+    flagged = {(o["board"], o["parameter"]) for o in doc["outliers"]}
+    for row in doc["results"]:
+        board = row["batch"]["board"]["id"]
+        if not row["ok"]:
+            t.add_row(escape(board), escape(Path(row["file"]).name), "[red]failed[/]")
+            continue
+        cells = []
+        for _label, key, scale, fmt in cols:
+            v = doc["values"].get(row["file"], {}).get(key)
+            off = 1.0 if "_scale_" in key else 0.0  # scale factors shown as errors, %
+            cell = "—" if v is None else fmt % ((v - off) * scale)
+            cells.append(f"[bold red]{cell} ![/]" if (board, key) in flagged else cell)
+        t.add_row(escape(board), escape(Path(row["file"]).name), *cells)
+    console.print(t)
+    for row in doc["results"]:
+        if not row["ok"]:
+            console.print(f"  [red]failed:[/] {escape(row['file'])}: {escape(str(row['error']))}")
+    for o in doc["outliers"]:
+        console.print(f"  [bold red]outlier:[/] {escape(o['board'])} {escape(o['parameter'])} = "
+                      f"{o['value']:.6g} (median of the boards {o['median']:.6g}, robust z "
+                      f"{o['robust_z']:+.1f})")
+    if not doc["outliers"] and len(doc["boards"]) >= 3:
+        console.print("  no outliers across the boards (robust z within ±3.5)")
+
+
+def register(app) -> None:
+    for command in ("calibrate", "drift", "fuse", "tempcal", "report"):
+        batch_app.command(command)(_batch_command(command))
+    app.add_typer(batch_app, name="batch")
+

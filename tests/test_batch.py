@@ -1,0 +1,215 @@
+"""`imucal batch` (imucal/batch/, docs/batch.md): on Dask the rows equal the single-file
+commands' JSON to the last digit; corrupt files are error rows; outliers across boards."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytest.importorskip("distributed")
+
+
+def _cli(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "imucal", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory) -> Path:
+    """A dozen small simulated calibration captures (12 poses × 300 samples): boards 1..6,
+    boards 1 and 2 twice (another run of the same unit), and one with a scale error far off."""
+    from imucal.sim.simulator import SimSettings, simulate
+
+    d = tmp_path_factory.mktemp("batch")
+    for i in range(1, 11):
+        simulate(SimSettings(scenario="multi-position", seed=i, poses=12,
+                             samples_per_pose=300)).write(d / f"board{i:02d}.mcap")
+    for i in (1, 2):  # the same unit, another run: grouped with its first session
+        simulate(SimSettings(scenario="multi-position", seed=i, poses=12,
+                             samples_per_pose=300)).write(d / f"board{i:02d}-again.mcap")
+    return d
+
+
+@pytest.fixture(scope="module")
+def serial_doc(sessions) -> dict:
+    r = _cli("batch", "calibrate", str(sessions), "--latitude", "50", "--workers", "0",
+             "--json", cwd=sessions)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def _unstamped(obj):
+    """The JSON without its creation time stamps (the calibration file's "created")."""
+    if isinstance(obj, dict):
+        return {k: _unstamped(v) for k, v in obj.items() if k != "created"}
+    if isinstance(obj, list):
+        return [_unstamped(v) for v in obj]
+    return obj
+
+
+def _strip(row: dict) -> dict:
+    from imucal.batch.tasks import command_json
+
+    return _unstamped(command_json(row))
+
+
+def test_serial_rows_are_the_single_file_json(sessions, serial_doc):
+    """Each row's command part is exactly `imucal calibrate FILE --latitude 50 --json`."""
+    rows = {Path(r["file"]).name: r for r in serial_doc["results"]}
+    assert len(rows) == 12 and serial_doc["failed"] == 0
+    for name in ("board03.mcap", "board01-again.mcap"):
+        r = _cli("calibrate", str(sessions / name), "--latitude", "50", "--json", cwd=sessions)
+        assert r.returncode == 0, r.stderr
+        assert _strip(rows[name]) == _unstamped(json.loads(r.stdout))
+
+
+def test_local_cluster_equals_serial(sessions, serial_doc):
+    r = _cli("batch", "calibrate", str(sessions / "*.mcap"), "--latitude", "50", "--workers",
+             "2", "--json", cwd=sessions)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["cluster"] == {"kind": "local", "workers": 2}
+    assert [Path(x["file"]).name for x in doc["results"]] == \
+        sorted(p.name for p in sessions.glob("*.mcap"))
+    serial = {Path(x["file"]).name: _strip(x) for x in serial_doc["results"]}
+    for x in doc["results"]:
+        assert _strip(x) == serial[Path(x["file"]).name]  # to the last digit
+    assert len({x["batch"]["worker"] for x in doc["results"]}) == 2  # both workers did work
+    boards = {b["board"]: b for b in doc["boards"]}
+    assert len(boards) == 10
+    assert sorted(Path(f).name for f in boards["sim:seed 1"]["files"]) == \
+        ["board01-again.mcap", "board01.mcap"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_external_scheduler_equals_serial(sessions, serial_doc, tmp_path):
+    dask = Path(sys.executable).with_name("dask")
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ)
+    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard"], cwd=tmp_path, env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([str(dask), "worker", addr,
+                                       "--nthreads", "1", "--no-dashboard",
+                                       # no nanny: the worker keeps this machine's BLAS
+                                       # threading (docs/batch.md, "Same numbers")
+                                       "--no-nanny"], cwd=tmp_path,
+                                      env=env, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                with Client(addr, timeout="5s") as c:
+                    if c.nthreads():
+                        break
+            except OSError:
+                pass
+            assert time.monotonic() < deadline, "the test's Dask scheduler did not start"
+            time.sleep(1)
+        files = sorted(sessions.glob("board0[1-4].mcap"))
+        r = _cli("batch", "calibrate", *map(str, files), "--latitude", "50", "--scheduler",
+                 addr, "--json", cwd=sessions)
+        assert r.returncode == 0, r.stderr
+        doc = json.loads(r.stdout)
+        assert doc["cluster"]["kind"] == "scheduler" and doc["cluster"]["workers"] == 1
+        serial = {Path(x["file"]).name: _strip(x) for x in serial_doc["results"]}
+        assert len(doc["results"]) == 4
+        for x in doc["results"]:
+            assert _strip(x) == serial[Path(x["file"]).name]
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_corrupt_files_are_error_rows_and_exit_1(sessions, tmp_path):
+    good = sessions / "board05.mcap"
+    bad = tmp_path / "garbage.mcap"
+    bad.write_bytes(b"not an mcap file at all")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(good.read_bytes()[:3000])  # cut short in its first chunk
+    csv = tmp_path / "empty.csv"
+    csv.write_text("t,ax,ay,az,gx,gy,gz\n")
+    out = tmp_path / "summary.csv"
+    r = _cli("batch", "calibrate", str(good), str(bad), str(cut), str(csv), "--workers", "0",
+             "--json", "-o", str(out), cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["failed"] == 3
+    rows = {Path(x["file"]).name: x for x in doc["results"]}
+    assert rows["board05.mcap"]["ok"] and rows["board05.mcap"]["error"] is None
+    for name in ("garbage.mcap", "cut.mcap", "empty.csv"):
+        x = rows[name]
+        assert not x["ok"] and x["error"] and "\n" not in x["error"]
+        assert "internal error" not in x["error"]
+        single = _cli("calibrate", str(tmp_path / name), cwd=tmp_path)
+        assert single.returncode == 2
+        assert single.stderr.strip() == f"imucal: error: {x['error']}"  # the same one line
+    lines = out.read_text().splitlines()
+    assert len(lines) == 5 and lines[0].startswith("file,board,ok,error,accel_bias_x")
+
+
+def test_summary_flags_the_odd_board_robustly():
+    """Nine boards near the same bias and one 20σ away: only that one is flagged, and the median
+    and MAD are not pulled by it (a mean/σ rule would be)."""
+    from imucal.batch.summary import robust_z, summarise
+
+    rng = np.random.default_rng(3)
+    bias = rng.normal(0.05, 0.01, 10)
+    bias[7] = 0.25
+    rows = [{"file": f"f{i}.mcap", "ok": True, "error": None,
+             "batch": {"board": {"id": f"b{i}", "source": "test"}},
+             "accel": {"bias": [float(bias[i]), 0.0, 0.0], "scale": [1.0, 1.0, 1.0]},
+             "gyro": {"bias": [0.0, 0.0, 0.0]}} for i in range(10)]
+    doc = summarise("calibrate", rows)
+    flagged = [(o["board"], o["parameter"]) for o in doc["outliers"]]
+    assert flagged == [("b7", "accel_bias_x")]
+    med, mad, z = robust_z(bias)
+    assert med == pytest.approx(np.median(bias)) and abs(z[7]) > 3.5
+    others = np.delete(bias, 7)
+    assert abs(med - np.median(others)) < 0.01  # not pulled to the outlier
+
+
+def test_batch_report_writes_each_report_and_the_html_summary(sessions, tmp_path):
+    files = [str(sessions / f"board0{i}.mcap") for i in (1, 2, 3)]
+    out = tmp_path / "summary.html"
+    r = _cli("batch", "report", *files, "--report-dir", str(tmp_path / "reports"),
+             "--workers", "0", "-o", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    page = out.read_text()
+    for i in (1, 2, 3):
+        rep = tmp_path / "reports" / f"board0{i}.html"
+        assert rep.exists() and f'href="reports/board0{i}.html"' in page
+    assert page.count("<svg") >= 10  # a distribution per parameter
+
+
+def test_an_output_that_is_an_input_is_refused(tmp_path):
+    data = tmp_path / "rec.csv"
+    data.write_text("t,ax,ay,az,gx,gy,gz\n")
+    r = _cli("batch", "calibrate", str(tmp_path), "--workers", "0", "-o", str(data),
+             cwd=tmp_path)
+    assert r.returncode == 2 and "destroy the input" in r.stderr
+    assert data.read_text() == "t,ax,ay,az,gx,gy,gz\n"
