@@ -8,6 +8,10 @@ a cache instead (slower start, same results)."""
 
 from __future__ import annotations
 
+from typing import Any
+
+_njit: Any
+prange: Any
 try:
     from numba import njit as _njit
     from numba import prange

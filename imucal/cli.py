@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import os
 import sys
+from typing import Any
 
 import typer
 
@@ -83,7 +84,7 @@ def _flags_without_a_value() -> None:
     if option is None or show is None or getattr(show, "imucal_flags", False):
         return
 
-    def display_type_rich(self, ctx):  # type: ignore[no-untyped-def]
+    def display_type_rich(self: Any, ctx: Any) -> str | None:
         if getattr(self, "is_flag", False) and not getattr(self, "count", False):
             return None
         return show(self, ctx)
@@ -96,7 +97,7 @@ _unwrap_help()
 _flags_without_a_value()
 
 
-def _one_line(text: str) -> str:
+def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 

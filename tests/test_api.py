@@ -32,8 +32,12 @@ def test_load_gives_si_samples_and_metadata(multi_session, tmp_path):
     write_imu_csv(csv, d)
     c = imucal.load(csv)
     assert np.allclose(c.accel, d.accel, rtol=1e-8) and np.allclose(c.gyro, d.gyro, rtol=1e-8)
-    g = imucal.load(csv, accel_unit="g")  # the unit options of the contract CSV
-    assert np.allclose(g.accel, d.accel * 9.80665, rtol=1e-8)
+    from dataclasses import replace
+
+    in_g = tmp_path / "g.csv"
+    write_imu_csv(in_g, replace(d, accel=d.accel / 9.80665))
+    g = imucal.load(in_g, accel_unit="g")  # the unit options of the contract CSV
+    assert np.allclose(g.accel, d.accel, rtol=1e-8)
 
 
 def test_calibrate_recovers_the_true_accelerometer_bias(multi_session):

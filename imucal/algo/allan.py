@@ -161,7 +161,7 @@ def noise_alpha(tau: np.ndarray, adev: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(-2.0 * mu - 1.0), -2, 0).astype(int)
 
 
-def edf_simple(n: int, m: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+def edf_simple(n: float, m: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     """Equivalent degrees of freedom of the overlapping ADEV (NIST SP 1065, table 5)."""
     n = float(n)
     m = np.asarray(m, float)

@@ -67,11 +67,11 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
         weights.append(len(g))
     w = np.asarray(weights, float)
     w /= w.sum()
-    means = np.array(means)
-    bias = w @ means
+    pose_means = np.array(means)
+    bias = w @ pose_means
     sigma = np.sqrt((w[:, None] ** 2 * np.array(sigmas) ** 2).sum(axis=0))
     mode = "none" if latitude_deg is None else ("full" if heading_deg is not None else "vertical")
-    return GyroBias(bias, sigma, means, mode)
+    return GyroBias(bias, sigma, pose_means, mode)
 
 
 @dataclass

@@ -38,6 +38,8 @@ def imu_tk(t, acc, gyr=None, gravity=9.81744, n_init=5000, window=101,
                      gravity)
         if best is None or fit.cost < best[1].cost:
             best = (k, fit, valid)
+    if best is None:
+        raise ValueError("imu_tk: fewer than 12 still intervals at every threshold multiplier")
     k, fit, valid = best
     u = mp.upper_factor(fit.matrix.T @ fit.matrix)
     gb = np.zeros(3)

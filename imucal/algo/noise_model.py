@@ -267,7 +267,7 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
                                     "the fit needs a flat term but the curve has no flat region: "
                                     + _guard_text(settings))
             continue
-        if name == "bias_instability" and settings.tau_trust_s is not None:
+        if name == "bias_instability" and settings.tau_trust_s is not None and rng is not None:
             rng = (rng[0], min(rng[1], settings.tau_trust_s))
         terms[name] = NoiseTerm(value, rng, ci, None, note)
     chosen = tuple(n for k, n in enumerate(TERMS) if keep[k])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -156,7 +157,7 @@ def _intervals_from_annotations(data: ImuData) -> list[StillInterval]:
 
 
 def _split_at_gaps(data: ImuData, ivs: list[si.Interval]) -> list[tuple[int, int]]:
-    out = []
+    out: list[tuple[int, int]] = []
     cuts = data.gaps[:, 0] if len(data.gaps) else np.zeros(0, int)
     for iv in ivs:
         a, b = iv.start, iv.end  # end: the first non-still centre → exclusive stop
@@ -288,7 +289,7 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
     if settings.heading_deg is not None and len(ivs) > 1:
         warnings.append("--heading applies the horizontal Earth rate to every pose: right only "
                         "if no pose was turned about the vertical")
-    out = dict(matrix=np.eye(3), sigma=None, method="bias only (still intervals)",
+    out: dict[str, Any] = dict(matrix=np.eye(3), sigma=None, method="bias only (still intervals)",
                residual=None, reason="")
     if not settings.gyro_rotations:
         out["reason"] = "rotations not used (gyro_rotations off)"
@@ -410,9 +411,9 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
                         "mean) and their 1σ includes the drift seen between poses; let the "
                         "sensor warm up first for a steadier result")
 
-    ups = [(iv.accel_mean - bias) @ matrix.T for iv in ivs]
-    ups = [u / np.linalg.norm(u) for u in ups]
-    gb, gyro = _gyro_part(data, ivs, ups, settings, warnings)
+    ups_g = [(iv.accel_mean - bias) @ matrix.T for iv in ivs]
+    up_dirs = [u / np.linalg.norm(u) for u in ups_g]
+    gb, gyro = _gyro_part(data, ivs, up_dirs, settings, warnings)
     return CalibrationResult(
         method=method, gravity=g, gravity_source=g_source, intervals=ivs,
         interval_source=iv_source, multiplier=mult, accel_bias=bias, accel_matrix=matrix,
@@ -443,7 +444,7 @@ def _multi(data: ImuData, ivs: list[StillInterval], g: float, start,
         f = _accel_fit(data, ivs, g, start, "samples", model=m)
         return f, m, f"{mp.MODEL_NAMES[m]} fitted to every still sample", [], {}
     stats = _stats(data, ivs)
-    models = mp.MODELS if settings.model == "auto" else (int(settings.model),)
+    models: tuple[int, ...] = mp.MODELS if settings.model == "auto" else (int(settings.model),)
     if settings.model == "9" and n < settings.min_poses:
         raise ImucalError(f"found {n} still poses; the full 9-parameter model needs at least "
                           f"{settings.min_poses} ({settings.min_poses - n} more, --min-poses) in "

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any, cast
 
 import numpy as np
 
@@ -357,7 +358,8 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
         kind = "reference_free_deg"
     else:
         def evaluate(v: float) -> float:
-            r = inclination_rmse_deg(fuse(data, replace(base, **{field_name: v})).q, q_true)
+            settings: Any = replace(cast(Any, base), **{field_name: v})
+            r = inclination_rmse_deg(fuse(data, settings).q, q_true)
             return float("nan") if r is None else r
         kind = "inclination_rmse_deg"
     memo: dict[float, float] = {}

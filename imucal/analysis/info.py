@@ -29,7 +29,8 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         size = (sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) if path.is_dir()
                 else path.stat().st_size)
         damaged = [n for n in data.notes if "damaged" in n or "corrupt" in n or "cut short" in n]
-        info = {"file": str(path), "format": data.log_info["format"], "file_bytes": size,
+        fmt = (data.log_info or {}).get("format", "flight log")
+        info = {"file": str(path), "format": fmt, "file_bytes": size,
                 "truncated": bool(damaged), "truncation": "; ".join(damaged), "config": None,
                 "channels": [], "has_truth": False, "poses": 0, "log": data.log_info,
                 "has_log_attitude": data.log_reference_q is not None, "notes": data.notes,

@@ -76,7 +76,7 @@ def export_cmd(
     with atomic_output(output) as tmp:
         write_imu_csv(tmp, data)
     msg = f"[green]wrote[/] {escape(str(output))} ({data.n} samples)"
-    if reference is not None:
+    if reference is not None and truth is not None:
         ok = np.isfinite(truth[:, 0])
         with atomic_output(reference) as tmp:  # sensor → ENU (docs/conventions.md §3.2)
             write_reference_csv(tmp, data.t[ok], truth[ok])

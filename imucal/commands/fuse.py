@@ -201,13 +201,16 @@ def sweep_cmd(
     q_true = load_reference(data, reference)
     res = sweep(data, name, values, q_true,
                 CompensationFuse(order=order) if name == "compensation" else None, refine)
-    finite = [None if not math.isfinite(v) else v for v in res.time_constants_s]
+    tcs = res.time_constants_s if res.time_constants_s is not None else np.full(len(res.values),
+                                                                                    np.nan)
+    finite = [None if not math.isfinite(v) else v for v in tcs]
+    refined = res.refined if res.refined is not None else np.zeros(len(res.values), bool)
     obj = {"method": name, "gains": res.values.tolist(),
            "inclination_rmse_deg": res.scores.tolist(), "best_gain": res.best,
            "parameter": res.parameter, "score": res.score_kind,
            "time_constants_s": finite, "best_time_constant_s": res.best_time_constant_s
            if math.isfinite(res.best_time_constant_s) else None,
-           "best_score_deg": res.best_score, "refined": res.refined.tolist()}
+           "best_score_deg": res.best_score, "refined": refined.tolist()}
     if res.equivalent_time_constant_s is not None:
         obj["equivalent_time_constant_s"] = finite
     if json_out:
@@ -224,7 +227,7 @@ def sweep_cmd(
         if res.equivalent_time_constant_s is not None:
             e = res.equivalent_time_constant_s[i]
             row.append("∞" if not math.isfinite(e) else f"{e:.4g}")
-        mark = " ◀ best" if v == res.best else (" (refined)" if res.refined[i] else "")
+        mark = " ◀ best" if v == res.best else (" (refined)" if refined[i] else "")
         row.append(f"{res.scores[i]:.3f}{mark}")
         t.add_row(*row)
     console.print(t)

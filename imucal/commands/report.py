@@ -200,6 +200,7 @@ def demo_cmd(
         flight_raw = load_imu(paths["flight"])
         flight = apply_calibration(flight_raw, cal)
         q_true = flight.truth_q
+        assert q_true is not None  # a simulated flight carries its truth
         comp = fuse(flight, ComplementaryFuse(gain=0.95))
         best = fuse(flight, SmootherFuse())
         rm_comp = inclination_rmse_deg(comp.q, q_true)

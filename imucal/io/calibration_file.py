@@ -399,7 +399,7 @@ def apply_calibration(data: ImuData, cal: Calibration) -> ImuData:
     if cal.temperature is not None:
         w = temperature_warning(data, cal)
         notes.append(w if w else "temperature model applied per sample")
-    if temp is not None and not np.all(np.isfinite(temp)):
+    if temp is not None and cal.temperature is not None and not np.all(np.isfinite(temp)):
         temp = np.where(np.isfinite(temp), temp, cal.temperature.reference_temperature_c)
     return replace(data, accel=cal.apply_accel(data.accel, temp),
                    gyro=cal.apply_gyro(data.gyro, temp), notes=notes)

@@ -6,6 +6,7 @@ Small records (header, schema, channel, metadata, summary) are packed and parsed
 
 from __future__ import annotations
 
+import builtins
 import os
 import struct
 from collections.abc import Iterator
@@ -239,7 +240,7 @@ class Cursor:
     def bytes64(self):
         return self.raw(self.u64())
 
-    def string_map(self) -> dict[str, str]:
+    def string_map(self) -> dict[builtins.str, builtins.str]:
         end = self.pos + 4 + self.u32()
         out = {}
         while self.pos < end:

@@ -64,7 +64,7 @@ class SessionWriter:
         self._chunk_indexes: list[bytes] = []
         self._metadata_index: list[bytes] = []
         self._counts: dict[int, int] = {}
-        self._times = [None, None]
+        self._times: list[int | None] = [None, None]
         self._pending: dict[int, list[np.ndarray]] = {SAMPLE_CHANNEL: [], TRUTH_CHANNEL: [],
                                                       ROS_IMU_CHANNEL: []}
         self._pending_n = {SAMPLE_CHANNEL: 0, TRUTH_CHANNEL: 0, ROS_IMU_CHANNEL: 0}

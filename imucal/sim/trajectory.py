@@ -129,7 +129,7 @@ def pose_sequence(
         qs.append(qa)
         rv.append(np.zeros(3))
         lift.append(np.zeros(3))
-        poses.append(PoseSpan(t, t + hold[k], labels[k], quat.rotate_inverse(qa, [0, 0, 1.0])))
+        poses.append(PoseSpan(t, t + hold[k], labels[k], quat.rotate_inverse(qa, np.array([0, 0, 1.0]))))
         t += hold[k]
         if k + 1 < len(attitudes):
             d = quat.multiply(quat.conjugate(qa), attitudes[k + 1])

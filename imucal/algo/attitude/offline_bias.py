@@ -87,8 +87,8 @@ def bias_trajectory(t: np.ndarray, gyro: np.ndarray, rest: np.ndarray,
     if not tc:
         base = np.zeros(3) if fallback is None else np.asarray(fallback, float)
         return np.tile(base, (len(t), 1))
-    tc, bs = np.array(tc), np.array(bs)
-    return np.stack([np.interp(t, tc, bs[:, c]) for c in range(3)], axis=1)
+    tca, bsa = np.array(tc), np.array(bs)
+    return np.stack([np.interp(t, tca, bsa[:, c]) for c in range(3)], axis=1)
 
 
 def initial_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
