@@ -447,3 +447,28 @@ def test_gyro_fit_on_the_moves_only_equals_the_whole_session():
     whole = integrate_segments((gyro - [0.1, 0.2, 0.3]) @ m.T, t, starts, ends)
     compact = integrate_segments(g2 @ m.T, t2, a, b)
     assert np.allclose(whole, compact, atol=1e-14)
+
+
+def _bias_z(tmp_path, seed, **kw):
+    path = tmp_path / f"cov_{seed}.mcap"
+    simulate(SimSettings(scenario="multi-position", seed=seed, poses=14, samples_per_pose=200,
+                         **kw)).write(path)
+    d = load_imu(path)
+    r = calibrate(d)
+    truth = _truth_bias_at(d.truth_params, r.reference_temperature_c)
+    return (r.accel_bias - truth) / r.accel_sigma[:3], r
+
+
+def test_bias_sigma_covers_like_a_sigma(tmp_path):
+    """Across simulated captures (default noise with random walk; 14 poses × 2 s) the reported
+    1σ of each bias covers the error like a 1σ: about 68 % within 1σ, none beyond 4σ; with
+    the temperature drifting 4 °C during the capture, still none beyond 4σ (the biases hold at
+    reference_temperature_c, and 1σ widens by the drift it cannot model)."""
+    z = np.concatenate([_bias_z(tmp_path, seed, warmup_c=0.0)[0] for seed in range(10)])
+    inside = np.mean(np.abs(z) < 1.0)
+    assert 0.45 < inside < 0.9 and np.abs(z).max() < 4.0, (inside, z)
+    warm = [_bias_z(tmp_path, 100 + seed, warmup_c=4.0, warmup_tau_s=60.0) for seed in range(4)]
+    zw = np.concatenate([w[0] for w in warm])
+    assert np.abs(zw).max() < 4.0, zw
+    assert all(w[1].reference_temperature_c is not None for w in warm)
+    assert any("temperature changed" in " ".join(w[1].warnings) for w in warm)

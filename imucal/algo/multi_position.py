@@ -103,6 +103,9 @@ class MultiPositionFit:
     between_pose_sigma: float = 0.0
     """Extra scatter of the pose means beyond the noise floor (m/s², e.g. bias drift)."""
     poses: int = 0
+    temp_coef: np.ndarray | None = None
+    """Bias temperature slope c (m/s² per °C) when fitted (``dtemp``); the bias holds at T_ref."""
+    temp_coef_sigma: np.ndarray | None = None
 
     @property
     def forward(self) -> np.ndarray:
@@ -167,6 +170,7 @@ def fit(
     tol: float = 1e-15,
     weights: np.ndarray | None = None,
     model: int = 9,
+    dtemp: np.ndarray | None = None,
 ) -> MultiPositionFit:
     """Solve ‖C(l − b)‖ = g over ``samples`` (N×3 still readings, or pose means with
     ``weights`` = samples per pose: residuals are scaled by √weight).
@@ -174,17 +178,27 @@ def fit(
     ``model``: 9 (bias, scale, non-orthogonality), 6 (bias and scale; α = 0) or 3 (bias only;
     s = 1, α = 0) — the parameters left out are held at their nominal values, and their rows
     of the covariance are zero. ``start`` = (bias, scale, angles); default: nominal (0, 1, 0)
-    when the readings' norms are within 20 % of g, else an ellipsoid fit."""
+    when the readings' norms are within 20 % of g, else an ellipsoid fit. ``dtemp`` (per row,
+    T − T_ref in °C): also fit a bias temperature slope c (l = A·a + b + c·(T − T_ref)), so b
+    is the bias at T_ref."""
     x = np.asarray(samples, dtype=np.float64)
     sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=np.float64))
-    free = free_parameters(model)
+    free9 = free_parameters(model)
+    dt = None if dtemp is None else np.asarray(dtemp, float)
+    free = free9 if dt is None else np.concatenate([free9, np.ones(3, bool)])
+    n_par = len(free)
+
+    def eff(p):
+        return x if dt is None else x - dt[:, None] * p[9:12]
 
     def res(p):
-        r = residuals(p, x, gravity)
+        r = residuals(p[:9], eff(p), gravity)
         return r if sw is None else r * sw
 
     def jac_of(p):
-        _, j = jacobian(p, x)
+        _, j = jacobian(p[:9], eff(p))
+        if dt is not None:
+            j = np.hstack([j, j[:, :3] * dt[:, None]])
         j = j[:, free]
         return j if sw is None else j * sw[:, None]
 
@@ -198,10 +212,12 @@ def fit(
             p = np.concatenate([b0, s0, a0])
     else:
         p = np.concatenate([np.asarray(v, float) for v in start])
-    p[~free] = NOMINAL[~free]
+    p[~free9] = NOMINAL[~free9]
+    if dt is not None:
+        p = np.concatenate([p, np.zeros(3)])
     r = res(p)
     cost = 0.5 * r @ r
-    rms_start = float(np.sqrt(np.mean(residuals(p, x, gravity) ** 2)))
+    rms_start = float(np.sqrt(np.mean(residuals(p[:9], eff(p), gravity) ** 2)))
     lam = 1e-3
     iterations = 0
     for _ in range(max_iter):
@@ -211,7 +227,7 @@ def fit(
         grad = jac.T @ r
         improved = False
         for _ in range(30):
-            step = np.zeros(9)
+            step = np.zeros(n_par)
             step[free] = np.linalg.solve(h + lam * np.diag(np.diag(h)), -grad)
             p_new = p + step
             if p_new[3:6].min() <= 0:
@@ -236,17 +252,18 @@ def fit(
     dof = max(len(x) - k, 1)
     sigma2 = (r @ r) / dof
     cond = scaled_condition(h)
-    cov = np.zeros((9, 9))
+    cov = np.zeros((n_par, n_par))
     try:
         cov[np.ix_(free, free)] = sigma2 * np.linalg.inv(h)
     except np.linalg.LinAlgError:
         cov[np.ix_(free, free)] = np.nan
     return MultiPositionFit(
-        bias=p[:3].copy(), scale=p[3:6].copy(), angles=p[6:9].copy(), cov=cov,
-        residual_rms=float(np.sqrt(np.mean(residuals(p, x, gravity) ** 2))),
+        bias=p[:3].copy(), scale=p[3:6].copy(), angles=p[6:9].copy(), cov=cov[:9, :9],
+        residual_rms=float(np.sqrt(np.mean(residuals(p[:9], eff(p), gravity) ** 2))),
         residual_rms_start=rms_start,
         cost=float(cost), iterations=iterations, samples=len(x), normal_condition=cond,
-        model=model,
+        model=model, temp_coef=None if dt is None else p[9:12].copy(),
+        temp_coef_sigma=None if dt is None else np.sqrt(np.clip(np.diag(cov)[9:12], 0, None)),
     )
 
 
@@ -313,6 +330,7 @@ def fit_pose_stats(
     start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     model: int = 9,
     between_poses: bool = True,
+    dtemp: np.ndarray | None = None,
 ) -> MultiPositionFit:
     """Fit the pose means, each weighted by the inverse variance of its residual.
 
@@ -323,20 +341,27 @@ def fit_pose_stats(
     as independent samples) and, with ``between_poses``, an extra scatter τ² common to all
     poses (bias drift with temperature or time, placement) estimated so that χ² equals its
     degrees of freedom (Paule–Mandel). The covariance is (JᵀWJ)⁻¹ with those weights: it
-    reaches the Cramér–Rao bound for white noise and widens when the poses disagree beyond it."""
-    k = model
+    reaches the Cramér–Rao bound for white noise and widens when the poses disagree beyond it.
+    ``dtemp`` (per pose, T − T_ref in °C): a bias temperature slope is fitted too (three more
+    parameters), so the bias holds at T_ref."""
+    k = model + (0 if dtemp is None else 3)
+    dt = None if dtemp is None else np.asarray(dtemp, float)
     w_lr = np.maximum(stats.blocks - 1, 0)
     pooled = (np.tensordot(w_lr, stats.long_run_cov, axes=1) / w_lr.sum() if w_lr.sum() > 0
               else np.tensordot(stats.count, stats.cov, axes=1) / stats.count.sum())
-    first = fit(stats.mean, gravity, start=start, weights=stats.count, model=model)
+    first = fit(stats.mean, gravity, start=start, weights=stats.count, model=model, dtemp=dt)
     p = np.concatenate([first.bias, first.scale, first.angles])
     v = _floor_weights(p, stats, pooled)
     start_p = (p[:3], p[3:6], p[6:9])
 
+    def eff(f: MultiPositionFit) -> np.ndarray:
+        return stats.mean if dt is None else stats.mean - dt[:, None] * f.temp_coef
+
     def refit(extra: float):
-        f = fit(stats.mean, gravity, start=start_p, weights=1.0 / (v + extra), model=model)
+        f = fit(stats.mean, gravity, start=start_p, weights=1.0 / (v + extra), model=model,
+                dtemp=dt)
         q = np.concatenate([f.bias, f.scale, f.angles])
-        r = residuals(q, stats.mean, gravity)
+        r = residuals(q, eff(f), gravity)
         return f, q, r
 
     result, p, r = refit(0.0)
@@ -357,20 +382,26 @@ def fit_pose_stats(
         tau2 = hi
         result, p, r = refit(tau2)
     free = free_parameters(model)
-    _, jac = jacobian(p, stats.mean)
+    means = eff(result)
+    _, jac = jacobian(p, means)
+    if dt is not None:
+        jac = np.hstack([jac, jac[:, :3] * dt[:, None]])
+        free = np.concatenate([free, np.ones(3, bool)])
     jw = jac[:, free] / np.sqrt(v + tau2)[:, None]
     h = jw.T @ jw
-    cov = np.zeros((9, 9))
+    cov = np.zeros((len(free), len(free)))
     try:
         cov[np.ix_(free, free)] = np.linalg.inv(h)
     except np.linalg.LinAlgError:
         cov[np.ix_(free, free)] = np.nan
     c = np.linalg.inv(forward_matrix(p[3:6], p[6:9]))
-    u = (stats.mean - p[:3]) @ c.T
+    u = (means - p[:3]) @ c.T
     a = (u / np.linalg.norm(u, axis=1, keepdims=True)) @ c
     within = np.einsum("ij,ijk,ik->i", a, stats.cov, a)
     n_all = stats.count.sum()
-    result.cov = cov
+    result.cov = cov[:9, :9]
+    if dt is not None:
+        result.temp_coef_sigma = np.sqrt(np.clip(np.diag(cov)[9:12], 0, None))
     result.samples = int(n_all)
     result.residual_rms = float(np.sqrt(np.sum(stats.count * (r**2 + within)) / n_all))
     result.normal_condition = scaled_condition(h)
@@ -420,6 +451,9 @@ def missing_directions(up_vectors: np.ndarray, min_cos: float = 0.5) -> list[str
     return out
 
 
+MIN_DOF_TEMPERATURE = 4
+"""Poses beyond the parameters a fit with a bias temperature slope needs: with fewer, the
+slope takes up the scatter that should widen σ."""
 MAX_VIF = 100.0
 """A parameter whose variance inflation (its σ with the others fitted / with them known) exceeds
 this is confounded with others: the poses do not separate it."""
@@ -484,27 +518,30 @@ def advice_for(weak: list[str]) -> list[str]:
 
 def select_model(stats: PoseStats, gravity: float,
                  start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-                 models: tuple[int, ...] = MODELS) -> ModelChoice:
+                 models: tuple[int, ...] = MODELS,
+                 dtemp: np.ndarray | None = None) -> ModelChoice:
     """Fit the nested models (3 ⊂ 6 ⊂ 9) and choose the one the poses support: among the
     identifiable ones (every parameter determined: variance inflation ≤ MAX_VIF, 1σ ≤ MAX_SIGMA,
     and at least one pose more than parameters), the lowest BIC, with χ² of the pose means
     against their noise floor. Raises ValueError (with the reason) when none is identifiable."""
     n = len(stats.mean)
     cands: dict[int, ModelCandidate] = {}
+    extra = 0 if dtemp is None else 3
     for m in models:
-        if n <= m:
+        need = m + extra + (1 if dtemp is None else MIN_DOF_TEMPERATURE)
+        if n < need:
             cands[m] = ModelCandidate(m, None, math.inf, False, [],
-                                      f"{n} poses cannot determine {m} parameters (need ≥ "
-                                      f"{m + 1})")
+                                      f"{n} poses cannot determine {m + extra} parameters "
+                                      f"(need ≥ {need})")
             continue
         try:
-            f = fit_pose_stats(stats, gravity, start=start, model=m)
+            f = fit_pose_stats(stats, gravity, start=start, model=m, dtemp=dtemp)
         except (np.linalg.LinAlgError, ValueError):
             cands[m] = ModelCandidate(m, None, math.inf, False, [], "the fit failed")
             continue
         weak = weak_parameters(f)
         ok = not weak and np.isfinite(f.normal_condition)
-        bic = float(f.noise_floor_chi2) + m * math.log(n)
+        bic = float(f.noise_floor_chi2) + (m + extra) * math.log(n)
         why = (f"condition {f.normal_condition:.3g}" + ("" if ok else
                                                          f"; not determined: {', '.join(weak)}"))
         cands[m] = ModelCandidate(m, f, bic, ok, weak, why)

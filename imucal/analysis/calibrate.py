@@ -451,10 +451,33 @@ def _multi(data: ImuData, ivs: list[StillInterval], g: float, start,
                           "diverse orientations — record more poses, or use --model auto")
     if settings.model == "auto" and n < settings.min_poses:
         models = (3, 6)
+    dtemp, span = _pose_dtemp(data, ivs)
     try:
         choice = mp.select_model(stats, g, start=start, models=models)
     except ValueError as exc:
         raise ImucalError(_undetermined(n, settings.model, str(exc), stats, g, start)) from None
+    if dtemp is not None:  # the temperature changed: a bias slope too, if BIC wants it
+        try:
+            warm = mp.select_model(stats, g, start=start, models=models, dtemp=dtemp)
+        except ValueError:
+            warm = None  # too few poses for the slope: the drift widens σ instead
+        if warm is not None and (warm.candidates[warm.model].bic
+                                 < choice.candidates[choice.model].bic):
+            choice = warm
+    if dtemp is not None and choice.fit.temp_coef is None:
+        # the drift is not modelled: widen the biases' 1σ by what a bias slope within the
+        # datasheet's bound could leave over the poses' temperatures
+        extra = (np.array(ACCEL_TEMPCO_BOUND_MG_PER_C) * 1e-3 * mpu6050.G0
+                 * float(np.sqrt(np.mean(dtemp**2))))
+        cov = choice.fit.cov.copy()
+        cov[[0, 1, 2], [0, 1, 2]] += extra**2
+        choice.fit.cov = cov
+        choice.reason += (f"; the temperature changed by {span:.1f} °C across the poses and "
+                          "too few poses determine a bias slope: the biases' 1σ is widened by "
+                          "the datasheet's bound on it")
+    if choice.fit.temp_coef is not None:
+        choice.reason += (f"; with a bias temperature slope (3 parameters: the temperature "
+                          f"changed by {span:.1f} °C across the poses)")
     ups = stats.mean / np.linalg.norm(stats.mean, axis=1, keepdims=True)
     missing = mp.missing_directions(ups)
     if missing and choice.model < 6 or len(missing) > 1:
@@ -479,6 +502,25 @@ def _multi(data: ImuData, ivs: list[StillInterval], g: float, start,
     if choice.advice:
         reason += " — to determine the full model, " + "; ".join(choice.advice)
     return choice.fit, choice.model, reason, choice.advice, cands
+
+
+ACCEL_TEMPCO_BOUND_MG_PER_C = (0.5, 0.5, 0.86)
+"""Bound on the accelerometer bias' temperature slope per axis (MPU-6050 datasheet zero-g
+change over temperature), mg/°C."""
+TEMP_SPAN_C = 1.0
+"""Temperature change across the poses above which a bias temperature slope is fitted, °C."""
+
+
+def _pose_dtemp(data: ImuData, ivs: list[StillInterval]) -> tuple[np.ndarray | None, float]:
+    """T − T_ref of each pose (T_ref the poses' sample-weighted mean, where the biases then
+    hold) when the temperature changed by more than TEMP_SPAN_C across them."""
+    if data.temp is None:
+        return None, 0.0
+    tm = np.array([float(np.mean(data.temp[iv.start:iv.stop])) for iv in ivs])
+    if not np.all(np.isfinite(tm)) or np.ptp(tm) <= TEMP_SPAN_C:
+        return None, float(np.ptp(tm)) if np.all(np.isfinite(tm)) else 0.0
+    w = np.array([iv.samples for iv in ivs], float)
+    return tm - w @ tm / w.sum(), float(np.ptp(tm))
 
 
 def _undetermined(n: int, model: str, why: str, stats: mp.PoseStats, g: float, start) -> str:
