@@ -155,6 +155,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--skip-mcap", action="store_true", help="skip the slow mcap iteration")
     ap.add_argument("--levels", default="1,3,6", help="zstd levels to measure")
+    ap.add_argument("--rounds", type=int, default=4,
+                    help="interleaved rounds of the load measurements (best of all is kept)")
     ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
@@ -172,7 +174,7 @@ def main() -> None:
     # CRC cost and the copies, interleaved so that machine load hits both alike
     kinds = ["imucal", "imucal-nocrc", "npload", "parquet"]
     res: dict[str, list] = {k: [] for k in kinds}
-    for _ in range(2):
+    for _ in range(a.rounds):
         for k in kinds:
             res[k].append(measure(k, path, parquet, a.repeat))
     best = {k: min(r["best_s"] for r in v) for k, v in res.items()}
@@ -197,8 +199,8 @@ def main() -> None:
     default_level = mr.ZSTD_LEVEL
     for comp, level in [("", None), ("lz4", None)] + [("zstd", lv) for lv in levels]:
         p = WORK / f"store_{n}_{comp or 'none'}{level or ''}.mcap"
-        ws = write(p, arrays, config, comp, level)
-        r = measure("imucal", p, parquet, max(1, a.repeat // 2))
+        ws = min(write(p, arrays, config, comp, level) for _ in range(2))
+        r = measure("imucal", p, parquet, a.repeat)
         name = comp or "none" if level is None else f"zstd-{level}"
         print(f"{name:12s}  {p.stat().st_size / raw_b:7.3f}  {n / ws / 1e6:17.2f}  "
               f"{r['best_s']:6.3f}")

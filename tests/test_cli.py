@@ -96,7 +96,7 @@ def test_usage_errors(tmp_path):
 
 def test_export_reference_needs_truth(tmp_path):
     p = tmp_path / "a.csv"
-    p.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,1,0,0,0\n0.01,0,0,1,0,0,0\n")
+    p.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.01,0,0,9.8,0,0,0\n")
     assert_one_line_error(run_cli("export", p, "-o", tmp_path / "b.csv", "--reference",
                                   tmp_path / "r.csv", check=False), "no ground truth")
 

@@ -57,7 +57,8 @@ class SessionWriter:
         self.path = Path(path)
         self.compression = compression
         self.chunk_samples = int(chunk_samples)
-        self._f = _open_locked(self.path, exclusive)
+        self._scales = (config.accel_scale, config.gyro_scale)  # a bad config fails before
+        self._f = _open_locked(self.path, exclusive)                # the file is touched
         self._pos = 0
         self._crc: int | None = None
         """Running CRC-32 of the summary section while it is written."""
@@ -89,7 +90,6 @@ class SessionWriter:
                                            ss.ROS_IMU_MSGDEF.encode()))
             self._channels.append(mr.channel(ROS_IMU_CHANNEL, 4, ss.ROS_IMU_TOPIC, "cdr"))
         self._ros_imu = ros_imu
-        self._scales = (config.accel_scale, config.gyro_scale)
 
         self._write(mr.MAGIC + mr.header(ss.PROFILE, f"imucal {__version__}"))
         for rec in self._schemas + self._channels:
