@@ -13,6 +13,14 @@ size against the raw arrays, and the load time.
 Targets: CRC-checked load within 10 % of the unchecked one (issue 18); load ≤ 2.5× np.load,
 file ≤ 0.7× the raw arrays, writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap.
 
+Measured (2-core machine shared by ~8 jobs, so speeds are noisy; sizes are exact), sizes against
+the raw arrays: none 2.27×, lz4 1.55×, zstd-1 1.26×, zstd-3 1.22×, zstd-6 1.22×. Levels above 1
+save ≤ 3 % at 2–5× the write time; zstd-1 saves 19 % against lz4 but loads ~1.3–1.6× slower
+and writes slower. The default stays lz4 (the load and write targets hold with it; the size
+target cannot be met by any level, because the message index records that rosbags needs are
+16 B per sample, 0.47× the raw arrays, outside the compressed chunks); `--compression zstd`
+writes level 1, the best size for its speed.
+
     python bench/bench_store.py [--samples N] [--repeat R] [--skip-mcap] [--levels 1,3,6]
 Needs pyarrow (pip install '.[bench]').
 """

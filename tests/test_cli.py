@@ -105,8 +105,9 @@ def test_csv_unit_options_through_cli(tmp_path):
     p = tmp_path / "counts.csv"
     p.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,4096,131,0,0\n0.01,0,0,4096,131,0,0\n")
     out = tmp_path / "si.csv"
-    run_cli("export", p, "-o", out)  # default units: values taken as SI
-    assert load_imu(out).accel[0, 2] == 4096
+    # default units: values taken as SI, and 4096 m/s² is no MPU-6050's reading (issue 18)
+    assert_one_line_error(run_cli("export", p, "-o", out, check=False), "--accel-unit")
+    assert not out.exists()
     run_cli("export", p, "-o", out, "--accel-unit", "counts", "--accel-range", "8",
             "--gyro-unit", "counts", "--gyro-range", "250")
     d = load_imu(out)
