@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -163,6 +165,97 @@ def ferraris() -> None:
           f"static norms {min(norms):.4f}–{max(norms):.4f} m/s² (reference 9.8095–9.8106)")
 
 
+def _metric(c: np.ndarray, forward_true: np.ndarray) -> float:
+    """Rotation-invariant accuracy of a fitted accelerometer: max|(C·M)ᵀ(C·M) − I|/2."""
+    q = c @ forward_true
+    return float(np.abs(q.T @ q - np.eye(3)).max() / 2)
+
+
+def oracle(seeds: int) -> None:
+    """Detected still intervals against an oracle that knows exactly which samples are still
+    (the simulator's true hold spans), on 26-pose captures at 200 Hz with 20 s holds."""
+    import tempfile
+
+    from imucal.analysis.calibrate import CalibrationSettings, calibrate
+    from imucal.io.imu_data import PoseSpan
+    from imucal.io.load import load_imu
+    from imucal.sim.simulator import SimSettings, simulate
+
+    det, orc, zb = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(seeds):
+            p = Path(tmp) / f"o{seed}.mcap"
+            sim = simulate(SimSettings(scenario="multi-position", seed=seed, poses=26,
+                                       rate_hz=200.0, samples_per_pose=4000))
+            sim.write(p)
+            d = load_imu(p)
+            m_true = np.array(d.truth_params["accel_T"])
+            rate = sim.true_rate
+            spans = [PoseSpan(i, int(np.ceil(ps.start * rate)), int(np.floor(ps.stop * rate)))
+                     for i, ps in enumerate(sim.trajectory.poses)]
+            d.poses = spans
+            r_o = calibrate(d, CalibrationSettings())
+            d.poses = []
+            r_d = calibrate(d, CalibrationSettings())
+            orc.append(_metric(r_o.accel_matrix, m_true))
+            det.append(_metric(r_d.accel_matrix, m_true))
+            tp = d.truth_params
+            truth = (np.array(tp["accel_bias"]) + np.array(tp["accel_tempco"])
+                     * (r_d.reference_temperature_c - tp["temp_ref_c"]))
+            zb.append((r_d.accel_bias - truth) / r_d.accel_sigma[:3])
+    det_m, orc_m = float(np.mean(det)), float(np.mean(orc))
+    print(f"\noracle ratio: 26 poses × 20 s at 200 Hz, {seeds} seeds (default noise, warm-up): "
+          f"max|(C·M)ᵀ(C·M) − I|/2 detected {det_m:.2e}, oracle (true still spans) {orc_m:.2e}"
+          f" — ratio {det_m / orc_m:.2f} (target ≤ 1.2); per seed "
+          + " ".join(f"{a / b:.2f}" for a, b in zip(det, orc, strict=True)))
+    z = np.concatenate(zb)
+    print(f"  detected fits' biases: {np.mean(np.abs(z) < 1):.0%} within 1σ, max |z| "
+          f"{np.abs(z).max():.2f}")
+
+
+def coverage(seeds: int) -> None:
+    """The reported 1σ of each accelerometer bias against its error, over simulated captures."""
+    import tempfile
+
+    from imucal.analysis.calibrate import calibrate
+    from imucal.io.load import load_imu
+    from imucal.sim.simulator import SimSettings, simulate
+
+    cases = [("multi-position, 14 poses × 2 s", dict(scenario="multi-position", poses=14,
+                                                    samples_per_pose=200, warmup_c=0.0)),
+             ("multi-position, 14 poses, +6 °C drift", dict(
+                 scenario="multi-position", poses=14, samples_per_pose=200, warmup_c=6.0,
+                 warmup_tau_s=60.0)),
+             ("hand-held, 10 poses × 2–4 s", dict(scenario="hand-held", warmup_c=0.0)),
+             ("hand-held, +6 °C drift", dict(scenario="hand-held", warmup_c=6.0,
+                                             warmup_tau_s=60.0))]
+    print(f"\ncoverage of the accelerometer bias 1σ ({seeds} seeds × 3 axes each; a 1σ covers "
+          "68 %, 2σ 95 %):")
+    print(f"{'case':40s} {'model':>6s} {'≤1σ':>6s} {'≤2σ':>6s} {'max|z|':>7s} {'refused':>8s}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, kw in cases:
+            zs, models, refused = [], [], 0
+            for seed in range(seeds):
+                p = Path(tmp) / "c.mcap"
+                simulate(SimSettings(seed=seed, **kw)).write(p)
+                d = load_imu(p)
+                d.poses = []
+                try:
+                    r = calibrate(d)
+                except Exception:  # noqa: BLE001 - counted and shown
+                    refused += 1
+                    continue
+                tp = d.truth_params
+                truth = (np.array(tp["accel_bias"]) + np.array(tp["accel_tempco"])
+                         * (r.reference_temperature_c - tp["temp_ref_c"]))
+                zs.append((r.accel_bias - truth) / r.accel_sigma[:3])
+                models.append(r.accel_model)
+            z = np.abs(np.concatenate(zs)) if zs else np.zeros(1)
+            common = max(set(models), key=models.count) if models else 0
+            print(f"{label:40s} {common:6d} {np.mean(z < 1):6.0%} {np.mean(z < 2):6.0%} "
+                  f"{z.max():7.2f} {refused:8d}")
+
+
 def speed() -> None:
     import tempfile
 
@@ -183,20 +276,39 @@ def speed() -> None:
         t0 = time.perf_counter()
         r2 = calibrate(d, CalibrationSettings(latitude_deg=50.45))
         t_det = time.perf_counter() - t0
-    print(f"\nspeed: 26 poses × 4000 samples ({d.n:,} samples in the session): calibrate with "
-          f"annotations {t_ann:.2f} s, with detection over 9 multipliers {t_det:.2f} s "
-          f"({len(r.intervals)} / {len(r2.intervals)} poses)")
+        print(f"\nspeed: 26 poses × 4000 samples ({d.n:,} samples in the session): calibrate "
+              f"with annotations {t_ann:.2f} s, with detection over 9 multipliers {t_det:.2f} s "
+              f"({len(r.intervals)} / {len(r2.intervals)} poses)")
+        for rate, target in ((100.0, 2.0), (1000.0, 5.0)):
+            p = Path(tmp) / f"h{int(rate)}.mcap"
+            spp = int(round(3600 / 26 * rate))
+            simulate(SimSettings(scenario="multi-position", seed=1, poses=26, rate_hz=rate,
+                                 samples_per_pose=spp)).write(p)
+            cmd = [sys.executable, "-m", "imucal", "calibrate", str(p), "--json"]
+            subprocess.run(cmd, check=True, capture_output=True)
+            times = []
+            for _ in range(2):
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                times.append(time.perf_counter() - t0)
+            print(f"  `imucal calibrate` of 1 h at {rate:g} Hz (26 poses, annotations), end to "
+                  f"end: best {min(times):.2f} s of 2 (target ≤ {target:g} s: ratio "
+                  f"{min(times) / target:.2f})")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--seeds", type=int, default=8, help="seeds for the oracle ratio and the "
+                    "coverage table")
     a = ap.parse_args()
     monte_carlo(a.trials, "means")
     monte_carlo(max(a.trials // 4, 10), "samples")
     samples_per_pose()
     imu_tk()
     ferraris()
+    oracle(a.seeds)
+    coverage(a.seeds * 3)
     speed()
 
 
