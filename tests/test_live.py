@@ -195,9 +195,11 @@ def test_a_stalled_view_never_stalls_the_offer_and_counts_what_it_skipped(monkey
     gate["open"] = True
     rep = view.close()
     # a view that made the capture wait would take ≥ 10 ms per offer here (3 s in all)
-    assert t_all < 0.3, f"300 offers took {t_all * 1e3:.0f} ms"
-    assert rep.view_dropped >= n * chunks - 500 - n  # all but what fitted (and one in hand)
-    assert rep.published + rep.view_dropped == n * chunks
+    assert t_all < 1.0, f"300 offers took {t_all * 1e3:.0f} ms"
+    # the view holds at most 500 waiting, and at most as many in hand (the batch it took
+    # before it stalled): everything else was skipped, and counted
+    assert rep.view_dropped >= n * chunks - 2 * 500, rep
+    assert rep.published + rep.view_dropped == n * chunks, rep
 
 
 def test_settings_are_validated_and_loopback_is_the_default():

@@ -33,19 +33,31 @@ from imucal.algo.attitude.tilt import initial_attitude
 
 N_LP = 14
 """Low-pass channels of the filter: the accelerometer in frame I (3), R (9) and R·b (2)."""
+# the state, one array: strapdown q_g, correction q_c, bias b, covariance P (row-major), the
+# two low-pass stages s1, s2, the rest detector's long/short gyro and accelerometer averages,
+# and (rest time, time of the last sample, rest detector not yet started)
+_QG, _QC, _BS, _PS, _S1, _S2, _RST, _SCAL, STATE_SIZE = 0, 4, 8, 11, 20, 34, 48, 60, 63
+OUT_COLUMNS = 11
+"""Per sample: q (4), bias (3), bias variance (3), rest flag (1)."""
 
 
 @njit(cache=True, nogil=True)
-def _init_state(acc0, coef, q0, b0, p0, q_g, q_c, b, P, s1, s2, rst, scal):
+def _init_state(acc0, coef, q0, b0, p0, state):
     """The offline loop's start: q_g = 1, q_c = q0, P = diag(p0), the low-passes steady at the
     first sample (accelerometer, R of q0, R·b0), the rest detector at the first sample."""
+    state[:] = 0.0
+    q_g = state[_QG:_QC]
+    q_c = state[_QC:_BS]
+    b = state[_BS:_PS]
+    s1 = state[_S1:_S2]
+    s2 = state[_S2:_RST]
+    scal = state[_SCAL:STATE_SIZE]
     q_g[0], q_g[1], q_g[2], q_g[3] = 1.0, 0.0, 0.0, 0.0
     for i in range(4):
         q_c[i] = q0[i]
-    P[:, :] = 0.0
     for i in range(3):
         b[i] = b0[i]
-        P[i, i] = p0[i]
+        state[_PS + 4 * i] = p0[i]
     x0 = np.zeros(N_LP)
     x0[0], x0[1], x0[2] = acc0[0], acc0[1], acc0[2]
     for j in range(3):
@@ -70,12 +82,22 @@ def _init_state(acc0, coef, q0, b0, p0, q_g, q_c, b, P, s1, s2, rst, scal):
 
 
 @njit(cache=True, nogil=True)
-def _run(gyr, acc, t, coef, dt0, q_g, q_c, b_state, P_state, s1, s2, rst, scal,
-         out_q, out_b, out_p, out_rest):
-    """Advance the filter over one chunk, in place on the state; ``dt0`` is the interval
-    before the first sample when no sample came before (the offline loop's t[1] − t[0]).
-    rst holds the rest detector's long/short gyro and accelerometer low-passes (4 × 3)."""
+def _run(gyr, acc, t, coef, dt0, state, out):
+    """Advance the filter over one chunk, in place on ``state``; ``dt0`` is the interval
+    before the first sample when no sample came before (the offline loop's t[1] − t[0]);
+    ``out`` (N × OUT_COLUMNS) receives q, bias, bias variance and the rest flag."""
     n = gyr.shape[0]
+    q_g = state[_QG:_QC]
+    q_c = state[_QC:_BS]
+    b_state = state[_BS:_PS]
+    s1 = state[_S1:_S2]
+    s2 = state[_S2:_RST]
+    rst = state[_RST:_SCAL]
+    scal = state[_SCAL:STATE_SIZE]
+    P = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = state[_PS + 3 * i + j]
     bq0, bq1, bq2, bqa1, bqa2 = coef[qf._B0], coef[qf._B1], coef[qf._B2], coef[qf._A1], \
         coef[qf._A2]
     tau, g, rej = coef[qf._TAU], coef[qf._G], coef[qf._REJECT]
@@ -83,7 +105,6 @@ def _run(gyr, acc, t, coef, dt0, q_g, q_c, b_state, P_state, s1, s2, rst, scal,
     gw, gx, gy, gz = q_g[0], q_g[1], q_g[2], q_g[3]
     cw, cx, cy, cz = q_c[0], q_c[1], q_c[2], q_c[3]
     b = b_state.copy()
-    P = P_state.copy()
     m = N_LP
     rg = rst[0:3].copy()
     rs = rst[3:6].copy()
@@ -136,7 +157,7 @@ def _run(gyr, acc, t, coef, dt0, q_g, q_c, b_state, P_state, s1, s2, rst, scal,
             steady = d2 < coef[qf._GATE2]
         rest_time = rest_time + dt if steady else 0.0
         at_rest = rest_time >= coef[qf._REST_MIN]
-        out_rest[k] = at_rest
+        out[k, 10] = 1.0 if at_rest else 0.0
         # --- strapdown step
         dw, dx, dy, dz = _exp((gyr[k, 0] - b[0]) * dt, (gyr[k, 1] - b[1]) * dt,
                               (gyr[k, 2] - b[2]) * dt)
@@ -222,14 +243,16 @@ def _run(gyr, acc, t, coef, dt0, q_g, q_c, b_state, P_state, s1, s2, rst, scal,
                 P = P - K @ (H @ P)
                 P = 0.5 * (P + P.T)
         ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
-        out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = ow, ox, oy, oz
         for i in range(3):
-            out_b[k, i] = b[i]
-            out_p[k, i] = P[i, i]
+            out[k, 4 + i] = b[i]
+            out[k, 7 + i] = P[i, i]
     q_g[0], q_g[1], q_g[2], q_g[3] = gw, gx, gy, gz
     q_c[0], q_c[1], q_c[2], q_c[3] = cw, cx, cy, cz
     b_state[:] = b
-    P_state[:, :] = P
+    for i in range(3):
+        for j in range(3):
+            state[_PS + 3 * i + j] = P[i, j]
     rst[0:3] = rg
     rst[3:6] = rs
     rst[6:9] = ra
@@ -257,14 +280,7 @@ class LiveAttitude:
         self.align_n = max(2, int(round(align_s * rate_hz)))
         self.coef = QuaternionCoefficients.from_settings(
             settings, np.arange(3) / self.rate_hz).as_array()
-        self.q_g = np.zeros(4)
-        self.q_c = np.zeros(4)
-        self.b = np.zeros(3)
-        self.P = np.zeros((3, 3))
-        self.s1 = np.zeros(N_LP)
-        self.s2 = np.zeros(N_LP)
-        self.rst = np.zeros(12)
-        self.scal = np.zeros(3)
+        self.state = np.zeros(STATE_SIZE)
         self._held: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._held_n = 0
         self.started = False
@@ -289,23 +305,19 @@ class LiveAttitude:
             start = still_start(gyro, accel, self.rate_hz, self.align_s)
             b0, b0_sigma = (np.zeros(3), None) if start is None else start
             _init_state(accel[0], self.coef, q0, np.asarray(b0, float),
-                        initial_variance(self.settings, b0_sigma), self.q_g, self.q_c, self.b,
-                        self.P, self.s1, self.s2, self.rst, self.scal)
+                        initial_variance(self.settings, b0_sigma), self.state)
             self.started = True
         n = len(t)
-        out_q = np.empty((n, 4))
-        out_b = np.empty((n, 3))
-        out_p = np.empty((n, 3))
-        out_rest = np.zeros(n, np.bool_)
         if n == 0:
-            return out_q, t
-        dt0 = t[1] - t[0] if n > 1 else 1.0 / self.rate_hz
-        _run(gyro, accel, t, self.coef, dt0, self.q_g, self.q_c, self.b, self.P, self.s1,
-             self.s2, self.rst, self.scal, out_q, out_b, out_p, out_rest)
-        self.bias = out_b[-1].copy()
-        self.bias_sigma = np.sqrt(np.maximum(out_p[-1], 0.0))
-        self.at_rest = bool(out_rest[-1])
-        return out_q, t
+            return np.zeros((0, 4)), t
+        out = np.empty((n, OUT_COLUMNS))
+        _run(gyro, accel, t, self.coef, t[1] - t[0] if n > 1 else 1.0 / self.rate_hz,
+             self.state, out)
+        last = out[-1]
+        self.bias = last[4:7].copy()
+        self.bias_sigma = np.sqrt(np.maximum(last[7:10], 0.0))
+        self.at_rest = bool(last[10])
+        return out[:, 0:4], t
 
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) the kernels before a capture needs them."""

@@ -162,6 +162,9 @@ class LiveView:
                                          context=self._ctx)
         self.status_ch = foxglove.Channel(lm.STATUS_TOPIC, schema=lm.STATUS_SCHEMA,
                                           context=self._ctx)
+        # the SDK's own per-message call (Channel.log checks the encoding on every call)
+        self._raw_log = self.raw_ch.base.log
+        self._si_log = self.si_ch.base.log
         self._raw_size = ss.SAMPLE_PAYLOAD.itemsize
         self._q: np.ndarray | None = None
         self._si_size = lm.SI_PAYLOAD.itemsize
@@ -228,12 +231,14 @@ class LiveView:
             if items is None:
                 return
             try:
-                for it in items:
-                    self._publish(it)
+                if items:
+                    self._publish(_merge(items))
                 self._periodic()
             except Exception as exc:  # noqa: BLE001 - keep serving; the recording goes on
                 self.error = f"{type(exc).__name__}: {exc}"
                 self.queue.count_dropped(sum(len(it.counter) for it in items))
+            if items:  # let the next chunks gather: one batch per cycle, whatever the source
+                time.sleep(self.settings.batch_s)
 
     def _publish(self, it: _Item) -> None:
         cfg = self.config
@@ -242,18 +247,18 @@ class LiveView:
         if self.raw_ch.has_sinks():
             data = lm.raw_messages(it.raw, it.counter, it.device_time_us)
             s = self._raw_size
-            log = self.raw_ch.log
-            for i in range(n):
-                log(data[i * s:(i + 1) * s], log_time=ts[i])
+            log = self._raw_log
+            for i, t in enumerate(ts):
+                log(data[i * s:(i + 1) * s], t)
         accel = it.raw[:, 0:3] * cfg.accel_scale
         gyro = it.raw[:, 4:7] * cfg.gyro_scale
         if self.si_ch.has_sinks():
             temp = mpu6050.temperature_c(it.raw[:, 3].astype(np.float64))
             data = lm.si_messages(it.device_time_us, it.counter, accel, gyro, temp)
             s = self._si_size
-            log = self.si_ch.log
-            for i in range(n):
-                log(data[i * s:(i + 1) * s], log_time=ts[i])
+            log = self._si_log
+            for i, t in enumerate(ts):
+                log(data[i * s:(i + 1) * s], t)
         q, _ = self.attitude.update(gyro, accel, np.asarray(it.device_time_us, float) * 1e-6)
         self.published += n
         self._last_item = it
@@ -324,6 +329,18 @@ class LiveView:
                "speed": self.speed,
                "final": final}
         self.status_ch.log(lm.json_bytes(msg), log_time=t)
+
+
+def _merge(items: list[_Item]) -> _Item:
+    """The queued chunks as one (the statistics of the last)."""
+    if len(items) == 1:
+        return items[0]
+    truth = None if any(it.truth_q is None for it in items) else \
+        np.concatenate([it.truth_q for it in items])
+    return _Item(np.concatenate([it.raw for it in items]),
+                 np.concatenate([it.counter for it in items]),
+                 np.concatenate([it.device_time_us for it in items]),
+                 np.concatenate([it.time_ns for it in items]), items[-1].stats, truth)
 
 
 def _transform(q: np.ndarray, t_ns: int, child: str):

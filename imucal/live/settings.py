@@ -17,6 +17,9 @@ class LiveSettings:
     queue_s: float = 2.0
     """Samples the view may have waiting, in seconds of data; beyond it the view skips chunks
     (counted as view drops), the recording never waits."""
+    batch_s: float = 0.005
+    """The view sends what has come at most this often (one batch per cycle whatever the
+    source's chunk size: a serial source at 1 kHz hands over a few samples at a time), s."""
     attitude_hz: float = 50.0
     """Rate of the attitude (FrameTransform) messages, Hz."""
     state_hz: float = 20.0
@@ -34,6 +37,9 @@ class LiveSettings:
         if not 0 <= self.port <= 65535:
             raise ImucalError(f"--live-port {self.port} is not a TCP port: use 1..65535 "
                               "(or 0 for any free port)")
+        if not 0 <= self.batch_s <= 0.1:
+            raise ImucalError(f"live view setting batch_s must be within 0..0.1 s, not "
+                              f"{self.batch_s}")
         for name, v in (("queue_s", self.queue_s), ("attitude_hz", self.attitude_hz),
                         ("state_hz", self.state_hz), ("status_hz", self.status_hz)):
             if not v > 0:
