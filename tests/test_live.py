@@ -273,6 +273,9 @@ def test_capture_live_1khz_reaches_the_viewer_and_the_file_holds_everything(tmp_
     assert 900 < np.median([st["rate_hz"] for st in status]) < 1100
     state = [json.loads(m) for m in c.topic(lm.STATE_TOPIC).payloads]
     assert state[-1]["still"] and 20 < state[-1]["temperature_c"] < 40
+    roll, pitch, _ = quat.to_euler(q[-1])  # at rest: the state's angles are the attitude's
+    assert abs(state[-1]["roll_deg"] - np.degrees(roll)) < 0.5
+    assert abs(state[-1]["pitch_deg"] - np.degrees(pitch)) < 0.5
     assert "live view: " in stdout and "0 skipped by the view" in stdout
     print(f"received {frac:.4%}; steady latency median {np.median(steady):.2f} ms, p99 "
           f"{p99:.2f} ms, max {steady.max():.2f} ms; over all {lat_ms.max():.2f} ms max")

@@ -71,11 +71,11 @@ class _BoundedQueue:
             self.cond.notify()
         return True
 
-    def take(self, timeout: float) -> list[_Item] | None:
-        """Everything waiting (waits up to ``timeout`` for something); None once closed and
-        empty."""
+    def take(self, timeout: float = 0.0) -> list[_Item] | None:
+        """Everything waiting (waits up to ``timeout`` for something to come); None once closed
+        and empty."""
         with self.cond:
-            if not self.items and not self.closed:
+            if not self.items and not self.closed and timeout > 0:
                 self.cond.wait(timeout)
             if not self.items:
                 return None if self.closed else []
@@ -226,19 +226,27 @@ class LiveView:
 
     # ------------------------------------------------------------------ the view's thread
     def _work(self) -> None:
+        """Wake when a chunk comes; publish everything waiting as one batch, but not more often
+        than every ``batch_s`` (a serial source at 1 kHz hands over a few samples at a time),
+        and only every 50 ms while nobody watches (then only the filter runs)."""
+        last = 0.0
         while True:
             items = self.queue.take(timeout=0.05)
             if items is None:
                 return
             try:
                 if items:
+                    gap = (self.settings.batch_s if self.subscribed.is_set() else 0.05) - \
+                        (time.monotonic() - last)
+                    if gap > 0:
+                        time.sleep(gap)
+                        items += self.queue.take() or []
+                    last = time.monotonic()
                     self._publish(_merge(items))
                 self._periodic()
             except Exception as exc:  # noqa: BLE001 - keep serving; the recording goes on
                 self.error = f"{type(exc).__name__}: {exc}"
                 self.queue.count_dropped(sum(len(it.counter) for it in items))
-            if items:  # let the next chunks gather: one batch per cycle, whatever the source
-                time.sleep(self.settings.batch_s)
 
     def _publish(self, it: _Item) -> None:
         cfg = self.config
@@ -281,14 +289,14 @@ class LiveView:
             return
         t = int(it.time_ns[-1])
         now = time.monotonic()
-        if now >= self._next["state"]:
+        if now >= self._next["state"] and self.state_ch.has_sinks():
             self._next["state"] = now + 1.0 / self.settings.state_hz
             self._publish_state(it, t)
-        if now >= self._next["status"]:
+        if now >= self._next["status"] and self.status_ch.has_sinks():
             self._next["status"] = now + 1.0 / self.settings.status_hz
             self._publish_status(t)
-        if now >= self._next["board"]:  # again every second, for viewers that join later
-            self._next["board"] = now + 1.0
+        if now >= self._next["board"] and self.board_ch.has_sinks():
+            self._next["board"] = now + 1.0  # again every second, for viewers that join later
             self.board_ch.log(_board(t), log_time=t)
 
     def _publish_state(self, it: _Item, t: int) -> None:
@@ -302,13 +310,14 @@ class LiveView:
                      "poses_planned": self.poses_planned,
                      "instruction": self.instruction}
         q = self._q
-        if q is not None:
-            from imucal.algo import quaternion as quat
-
-            r, p, y = quat.to_euler(np.asarray(q)[None, :])
-            msg.update(roll_deg=round(float(np.degrees(r[0])), 3),
-                       pitch_deg=round(float(np.degrees(p[0])), 3),
-                       yaw_deg=round(float(np.degrees(y[0])), 3))
+        if q is not None:  # ZYX Euler angles (docs/conventions.md §2), for one quaternion
+            w, x, y, z = (float(v) for v in q)
+            msg.update(roll_deg=round(math.degrees(math.atan2(2 * (w * x + y * z),
+                                                              1 - 2 * (x * x + y * y))), 3),
+                       pitch_deg=round(math.degrees(math.asin(max(-1.0, min(1.0, 2 * (
+                           w * y - z * x))))), 3),
+                       yaw_deg=round(math.degrees(math.atan2(2 * (w * z + x * y),
+                                                             1 - 2 * (y * y + z * z))), 3))
         self.state_ch.log(lm.json_bytes(msg), log_time=t)
 
     def _publish_status(self, t: int, final: bool = False) -> None:

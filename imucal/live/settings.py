@@ -18,8 +18,9 @@ class LiveSettings:
     """Samples the view may have waiting, in seconds of data; beyond it the view skips chunks
     (counted as view drops), the recording never waits."""
     batch_s: float = 0.005
-    """The view sends what has come at most this often (one batch per cycle whatever the
-    source's chunk size: a serial source at 1 kHz hands over a few samples at a time), s."""
+    """Shortest interval between the view's batches: what has come meanwhile goes as one
+    batch, whatever the source's chunk size (a serial source at 1 kHz hands over a few samples
+    at a time), s."""
     attitude_hz: float = 50.0
     """Rate of the attitude (FrameTransform) messages, Hz."""
     state_hz: float = 20.0
