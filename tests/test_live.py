@@ -121,30 +121,51 @@ def feed(la, data, sizes) -> np.ndarray:
     for k in sizes:
         if i >= data.n:
             break
-        q, _ = la.update(data.gyro[i:i + k], data.accel[i:i + k], data.t[i:i + k])
+        q, _ = la.update(data.gyro[i:i + k], data.accel[i:i + k], data.t[i:i + k],
+                         data.temp[i:i + k])
         out.append(q)
         i += k
     return np.concatenate(out)
 
 
-def test_live_attitude_in_chunks_equals_offline_quaternion_method(flight_1khz):
+@pytest.fixture(scope="module")
+def drone_1khz(tmp_path_factory):
+    from imucal.sim.simulator import SimSettings, simulate
+
+    path = tmp_path_factory.mktemp("live") / "drone.mcap"
+    simulate(SimSettings(scenario="drone", rate_hz=1000, duration_s=40.0, seed=1)).write(path)
+    return path
+
+
+@pytest.mark.parametrize("session", ["flight_1khz", "drone_1khz"])
+def test_live_attitude_in_chunks_equals_offline_quaternion_method(session, request):
     """Fed in chunks of 1..40 samples, the live filter gives, sample for sample, what
     `imucal fuse --method quaternion` gives on the whole recording (the peer), and so tracks
-    the simulator's truth as well as it does."""
+    the simulator's truth as well as it does: on a flight, and on a drone whose warming,
+    coordinated turns and vibration exercise the temperature and turn paths."""
     from imucal.algo import quaternion as quat
+    from imucal.algo.attitude.quaternion_filter import run_quaternion_filter
     from imucal.analysis.fuse import fuse
     from imucal.analysis.fuse_settings import QuaternionFuse
     from imucal.io.load import load_imu
     from imucal.live.attitude import LiveAttitude
 
-    data = load_imu(flight_1khz)
+    data = load_imu(request.getfixturevalue(session))
     ref = fuse(data, QuaternionFuse())
     rng = np.random.default_rng(1)
     q = feed(LiveAttitude(data.rate_hz), data, rng.integers(1, 41, data.n))
     assert q.shape == ref.q.shape
     assert np.abs(q - ref.q).max() < 1e-9
     err = np.degrees(quat.inclination_error(q, data.truth_q))
-    assert np.sqrt(np.mean(err ** 2)) < 3.0  # the simulated flight swings ±60°
+    # the simulated flight swings ±60°; the drone vibrates at 0.5–3 g through 40 s of turns
+    assert np.sqrt(np.mean(err ** 2)) < (3.0 if session == "flight_1khz" else 6.0)
+    if session == "drone_1khz":  # the paths were taken
+        from imucal.algo.attitude.tilt import initial_attitude
+
+        r = run_quaternion_filter(data.gyro, data.accel, data.t,
+                                  initial_attitude(data.accel, data.rate_hz), temp=data.temp)
+        assert r.turning.any()
+        assert np.ptp(data.temp) > 0.5
     # one sample at a time over the first 3 s: the same again
     short = np.s_[:3000]
     one = feed(LiveAttitude(data.rate_hz), data, [1] * 3000)

@@ -260,14 +260,15 @@ class LiveView:
                 log(data[i * s:(i + 1) * s], t)
         accel = it.raw[:, 0:3] * cfg.accel_scale
         gyro = it.raw[:, 4:7] * cfg.gyro_scale
+        temp = mpu6050.temperature_c(it.raw[:, 3].astype(np.float64))
         if self.si_ch.has_sinks():
-            temp = mpu6050.temperature_c(it.raw[:, 3].astype(np.float64))
             data = lm.si_messages(it.device_time_us, it.counter, accel, gyro, temp)
             s = self._si_size
             log = self._si_log
             for i, t in enumerate(ts):
                 log(data[i * s:(i + 1) * s], t)
-        q, _ = self.attitude.update(gyro, accel, np.asarray(it.device_time_us, float) * 1e-6)
+        q, _ = self.attitude.update(gyro, accel, np.asarray(it.device_time_us, float) * 1e-6,
+                                    temp)
         self.published += n
         self._last_item = it
         if len(q):
