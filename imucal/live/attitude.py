@@ -374,7 +374,7 @@ class LiveAttitude:
         self.temp_al = dt / (settings.temperature_tau_s + dt)
         self.tempco2 = math.radians(settings.bias_tempco_dps_per_c) ** 2 \
             if settings.bias_tempco_dps_per_c > 0 else 0.0
-        self._held: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._held_n = 0
         self.started = False
         self.bias = np.zeros(3)

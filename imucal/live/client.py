@@ -40,8 +40,9 @@ class FoxgloveClient:
     def __init__(self, url: str, expect: tuple[str, ...] = (), timeout: float = 10.0,
                  read: bool = True) -> None:
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
-        self._cm = connect(url, subprotocols=[SUBPROTOCOL], max_size=None,
+        self._cm = connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], max_size=None,
                            max_queue=None if read else 1, open_timeout=timeout)
         self.ws = self._cm.__enter__()
         self.channels: dict[int, dict] = {}
