@@ -205,6 +205,14 @@ def write_reference_csv(path: str | Path, t: np.ndarray, q: np.ndarray) -> None:
 
 
 def _write(path: str | Path, cols: dict[str, np.ndarray]) -> None:
+    """t as %.6f, the rest as %.9g, non-finite values empty (docs/conventions.md §3), by the
+    block formatter; :func:`_write_reference` is the plain version it must equal byte for byte."""
+    from imucal.io.csv_format import write_columns
+
+    write_columns(path, cols, blank=True)
+
+
+def _write_reference(path: str | Path, cols: dict[str, np.ndarray]) -> None:
     import pandas as pd
 
     fmt = {c: "%.9g" for c in cols}

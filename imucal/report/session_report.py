@@ -34,11 +34,9 @@ def write_html(path: str | Path, report: Report) -> None:
     Path(path).write_text(report.render(), encoding="utf-8")
 
 
-def write_csv(path: str | Path, c: ReportContent) -> None:
-    """Per-sample table: t, ax … gz, temp (calibrated when a calibration was applied), and
-    roll_deg … qz when attitude was computed."""
-    import pandas as pd
-
+def csv_columns(c: ReportContent) -> dict[str, np.ndarray]:
+    """The per-sample table's columns: t, ax … gz, temp (calibrated when a calibration was
+    applied), and roll_deg … qz when attitude was computed."""
     d = c.data
     cols = {"t": d.t}
     for i, k in enumerate(("ax", "ay", "az")):
@@ -52,8 +50,22 @@ def write_csv(path: str | Path, c: ReportContent) -> None:
         r, p, y = fused.euler_deg()
         cols.update(roll_deg=r, pitch_deg=p, yaw_deg=y, qw=fused.q[:, 0], qx=fused.q[:, 1],
                     qy=fused.q[:, 2], qz=fused.q[:, 3])
-    pd.DataFrame({k: np.char.mod("%.6f" if k == "t" else "%.9g", v) for k, v in cols.items()}
-                 ).to_csv(path, index=False)
+    return cols
+
+
+def write_csv(path: str | Path, c: ReportContent) -> None:
+    """The per-sample table (:func:`csv_columns`): t as %.6f, the rest as %.9g (NaN as nan), by
+    the block formatter; :func:`write_csv_reference` is the plain version it must equal."""
+    from imucal.io.csv_format import write_columns
+
+    write_columns(path, csv_columns(c), blank=False)
+
+
+def write_csv_reference(path: str | Path, c: ReportContent) -> None:
+    import pandas as pd
+
+    pd.DataFrame({k: np.char.mod("%.6f" if k == "t" else "%.9g", v)
+                  for k, v in csv_columns(c).items()}).to_csv(path, index=False)
 
 
 def summary_rows(c: ReportContent, source: str = "") -> list[list]:
