@@ -216,7 +216,8 @@ class Simulation:
             warmup_c=_DEFAULT_WARMUP_C.get(s.scenario, 1.5) if s.warmup_c is None
             else s.warmup_c,
         )  # validated again (SimSettings.__post_init__) with the scenario's defaults filled in
-        assert s.rate_hz is not None and s.warmup_c is not None
+        assert s.rate_hz is not None and s.warmup_c is not None  # resolved above
+        assert s.accel_range_g is not None and s.gyro_range_dps is not None
         self.settings = s
         self.rng = np.random.default_rng(s.seed)
         self.div = mpu6050.divider_for_rate(s.rate_hz, s.dlpf_cfg)
@@ -501,7 +502,8 @@ class Simulation:
             w, tau = s.warmup, self._tau_s()
             rise = (1.0 - np.exp(-t / tau)) / (1.0 - math.exp(-self.trajectory.duration / tau))
             return w.start_c + (w.end_c - w.start_c) * rise
-        return s.temp_c + s.warmup_c * (1.0 - np.exp(-t / s.warmup_tau_s))
+        warmup_c = s.warmup_c if s.warmup_c is not None else 0.0  # resolved in __init__
+        return s.temp_c + warmup_c * (1.0 - np.exp(-t / s.warmup_tau_s))
 
     def blocks(self) -> Iterator[SimBlock]:
         """Generate the session block by block (each a few seconds of output)."""
@@ -576,6 +578,7 @@ class Simulation:
     def _warmup_sensor(self, f: np.ndarray, w: np.ndarray, dtemp: np.ndarray):
         """warm-up: the sensed values with the cubic bias(T) and the scale tempco."""
         e, tp = self.errors, self.temp_poly
+        assert tp is not None  # drawn for the warm-up scenario
         powers = dtemp ** np.arange(4)  # N×4: 1, dT, dT², dT³
         acc = (f @ e.accel_T.T) * (1.0 + tp["accel_scale_tempco"] * dtemp) + powers @ tp["accel"].T
         gyr = (w @ e.gyro_T.T) * (1.0 + tp["gyro_scale_tempco"] * dtemp) + powers @ tp["gyro"].T

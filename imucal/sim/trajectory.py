@@ -216,7 +216,7 @@ class Flight:
         y, dy = self.yaw.value_and_rate(t)
         q = quat.from_euler(r, p, self.yaw0 + y)
         omega = quat.euler_rates_to_body(r, p, dr, dp, dy)
-        accel = e[..., None] * np.stack([ax.value_and_rate(t)[0] for ax in self.accel_axes],
+        accel = np.asarray(e)[..., None] * np.stack([ax.value_and_rate(t)[0] for ax in self.accel_axes],
                                         axis=-1) if self.hover is not None else np.stack(
             [ax.value_and_rate(t)[0] for ax in self.accel_axes], axis=-1)
         on, _, _ = min_jerk((t - self.t_takeoff) / 2.0)
