@@ -88,7 +88,10 @@ class GyroRotationFit:
 
 def _predict(m: np.ndarray, unbiased: np.ndarray, t: np.ndarray, starts, ends,
              up0: np.ndarray) -> np.ndarray:
-    q = integrate_segments(unbiased @ m.T, t, starts, ends)
+    # M applied column by column (elementwise): a BLAS call per residual evaluation swings
+    # from 0.4 to 48 ms on a busy two-core machine for a few thousand rows
+    rates = unbiased[:, 0:1] * m[:, 0] + unbiased[:, 1:2] * m[:, 1] + unbiased[:, 2:3] * m[:, 2]
+    q = integrate_segments(rates, t, starts, ends)
     return quat.rotate_inverse(q, up0)
 
 

@@ -349,7 +349,7 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
 
     samples = _pose_samples(data, ivs, None)
     norms_before = np.array([np.linalg.norm(iv.accel_mean) for iv in ivs])
-    r0 = np.linalg.norm(samples, axis=1) - g
+    r0 = _norms(samples) - g
     residual_before = float(np.sqrt(np.mean(r0 * r0)))
     fit = None
     sigma = None
@@ -381,7 +381,7 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
                 "multi (the default), which fits poses of any orientation")
         model_reason = "six-position closed form (every axis once up and once down)"
         samples = _pose_samples(data, ivs, None)
-        r0 = np.linalg.norm(samples, axis=1) - g
+        r0 = _norms(samples) - g
         residual_before = float(np.sqrt(np.mean(r0 * r0)))
         norms_before = np.array([np.linalg.norm(iv.accel_mean) for iv in ivs])
     else:
@@ -399,8 +399,7 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
         sigma = fit.sigma
         cost = fit.cost
     _sanity(bias, scale, angles, settings, accel_model)
-    cal_samples = (samples - bias) @ matrix.T
-    r1 = np.linalg.norm(cal_samples, axis=1) - g
+    r1 = _norms(_apply(matrix, samples - bias)) - g
     residual_after = float(np.sqrt(np.mean(r1 * r1)))
     norms_after = np.array([np.linalg.norm((iv.accel_mean - bias) @ matrix.T) for iv in ivs])
 
@@ -428,6 +427,16 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
         model_candidates=candidates, init_still_s=det.init_still_s,
         reference_temperature_c=t_ref, gyro_reason=gyro["reason"],
     )
+
+
+def _apply(m: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """x @ m.T for N×3 x, elementwise (a BLAS call on millions of rows swings by 100× on a busy
+    two-core machine)."""
+    return x[:, 0:1] * m[:, 0] + x[:, 1:2] * m[:, 1] + x[:, 2:3] * m[:, 2]
+
+
+def _norms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ij,ij->i", x, x))
 
 
 def _tilt_deg(mean: np.ndarray) -> float:
