@@ -472,3 +472,11 @@ def test_bias_sigma_covers_like_a_sigma(tmp_path):
     assert np.abs(zw).max() < 4.0, zw
     assert all(w[1].reference_temperature_c is not None for w in warm)
     assert any("temperature changed" in " ".join(w[1].warnings) for w in warm)
+
+
+def test_block_variance_equals_the_sliding_variance_at_block_centres():
+    rng = np.random.default_rng(2)
+    x = rng.normal(0, 1, (5000, 3)) + 9.8
+    x[2000:2100] += rng.normal(0, 5, (100, 3))
+    v, c = si.block_variance_norm(x, 101)
+    assert np.allclose(v, si.variance_norm(x, 101)[c], rtol=1e-9)

@@ -130,3 +130,16 @@ def extend(x: np.ndarray, intervals: list[Interval], max_samples: int, k: float 
         b = iv.end + (int(np.argmin(after)) if not after.all() else len(after))
         out.append(Interval(int(a), int(b)))
     return out
+
+
+def block_variance_norm(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """‖var‖ (n−1) of consecutive non-overlapping windows of ``window`` samples and each
+    window's centre index: :func:`variance_norm` at every window-th centre, in one pass with
+    no session-sized temporaries (a still-recording check on hours of data)."""
+    window = _odd_window(window)
+    n = len(x) // window
+    if n == 0:
+        return np.zeros(0), np.zeros(0, np.int64)
+    blocks = np.asarray(x[: n * window], np.float64).reshape(n, window, -1)
+    v = np.linalg.norm(blocks.var(axis=1, ddof=1), axis=1)
+    return v, np.arange(n, dtype=np.int64) * window + window // 2

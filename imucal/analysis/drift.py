@@ -12,7 +12,7 @@ from imucal import mpu6050
 from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_window_means
 from imucal.algo.noise_model import NoiseFit, NoiseFitSettings, fit_noise
-from imucal.algo.static_intervals import variance_norm
+from imucal.algo.static_intervals import block_variance_norm
 from imucal.analysis.drift_settings import DEFAULT_DRIFT as DEFAULT_DRIFT
 from imucal.analysis.drift_settings import DriftSettings as DriftSettings
 from imucal.errors import ImucalError
@@ -205,10 +205,9 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
     warnings: list[str] = []
     # still? the accelerometer variance over 1 s windows should stay near its floor
     w = max(11, int(round(data.rate_hz)) | 1)
-    vn = variance_norm(data.accel, w)
-    finite = vn[np.isfinite(vn)]
-    if finite.size and np.max(finite) > 100 * np.median(finite):
-        i = int(np.nanargmax(vn))
+    vn, centres = block_variance_norm(data.accel, w)
+    if vn.size and np.max(vn) > 100 * np.median(vn):
+        i = int(centres[int(np.argmax(vn))])
         warnings.append(f"the sensor moved (e.g. at t = {data.t[i]:.1f} s): drift and noise "
                         "figures assume a still recording")
     temperature = None
