@@ -292,3 +292,12 @@ def test_kalibr_file_never_holds_null(tmp_path, gappy_session):
         terms = out["gyro"]["noise_terms"][out["gyro"]["random_walk"].index(None)]["terms"]
         assert terms["random_walk"]["upper_bound"] > 0 and "upper bound" in \
             terms["random_walk"]["note"]
+
+
+def test_warns_when_the_sensor_moved(gappy_session):
+    d = load_imu(gappy_session)
+    assert not any("moved" in w for w in drift(d).warnings)
+    d.accel = d.accel.copy()
+    d.accel[3000:3100] += np.random.default_rng(0).normal(0, 3.0, (100, 3))
+    moved = [w for w in drift(d).warnings if "sensor moved" in w]
+    assert moved and 28.0 < float(moved[0].split("t = ")[1].split(" s")[0]) < 33.0, moved
