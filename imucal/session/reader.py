@@ -27,11 +27,16 @@ from imucal.session import records as mr
 from imucal.session import schema as ss
 from imucal.session.model import Pose, SensorConfig, Session, Truth
 
-_SAMPLE_FIELDS = {"raw": ("<i2", (7,)), "counter": ("<u4", ()), "device_time_us": ("<u8", ()),
+FieldSpec = dict[str, tuple[str, tuple[int, ...]]]
+"""A fixed-size channel's fields: name → (numpy dtype string, per-record shape)."""
+ChannelSpecs = dict[int, tuple[np.dtype, FieldSpec]]
+"""Channel id → (its message record dtype, its fields), for the channels read as arrays."""
+
+_SAMPLE_FIELDS: FieldSpec = {"raw": ("<i2", (7,)), "counter": ("<u4", ()), "device_time_us": ("<u8", ()),
                   "log_time": ("<u8", ())}
-_ROS_IMU_FIELDS = {"log_time": ("<u8", ())}
+_ROS_IMU_FIELDS: FieldSpec = {"log_time": ("<u8", ())}
 """/imu/data duplicates /imu/raw in SI: only counted, never decoded (the raw counts are the data)."""
-_TRUTH_FIELDS = {"q": ("<f8", (4,)), "omega": ("<f8", (3,)), "counter": ("<u4", ()),
+_TRUTH_FIELDS: FieldSpec = {"q": ("<f8", (4,)), "omega": ("<f8", (3,)), "counter": ("<u4", ()),
                  "log_time": ("<u8", ())}
 _HEAD = mr.RECORD_HEADER_SIZE
 """Opcode and length before every record's body."""
@@ -47,15 +52,14 @@ class _Sink:
     bound from the chunk sizes) the fields are copied once, straight from the decompressed
     chunk into the output arrays; past it, or without one, in compact parts."""
 
-    def __init__(self, spec: dict, capacity: int | None):
+    def __init__(self, spec: FieldSpec, capacity: int | None):
         self.spec = spec
         self.n = 0
-        self.parts: list[dict[str, np.ndarray]] | None = None
+        self.parts: list[dict[str, np.ndarray]] = []
+        """The compact parts (used once ``arrays`` is None)."""
         self.arrays: dict[str, np.ndarray] | None = None
         if capacity:
             self.arrays = {k: np.empty((capacity, *shape), dt) for k, (dt, shape) in spec.items()}
-        else:
-            self.parts = []
 
     def add(self, records: np.ndarray) -> None:
         """Append a run of whole records (a view into a decompressed chunk)."""
@@ -334,7 +338,7 @@ class _Reader:
             except (ValueError, TypeError, KeyError, struct.error, UnicodeDecodeError):
                 self.notes.append("a damaged pose annotation was skipped")
 
-    def prepare_chunk(self, body: int, length: int, specs: dict,
+    def prepare_chunk(self, body: int, length: int, specs: ChannelSpecs,
                       ) -> tuple[list[ChunkItem] | None, bytes]:
         """Read, decompress, check and parse one chunk on a worker thread (pread, the codecs,
         the CRC and numpy drop the GIL). Returns (items or None, data) — None when the chunk
@@ -357,7 +361,7 @@ class _Reader:
         self.compressions.add(ch.compression)
         return data
 
-    def specs(self) -> dict:
+    def specs(self) -> ChannelSpecs:
         return {cid: (dtype, sink.spec) for cid, (dtype, sink) in self.fixed.items()}
 
     def apply(self, items: list[ChunkItem]) -> None:
@@ -474,7 +478,7 @@ class _Corrupt(Exception):
     pass
 
 
-def extract_fields(records: np.ndarray, spec: dict) -> dict[str, np.ndarray]:
+def extract_fields(records: np.ndarray, spec: FieldSpec) -> dict[str, np.ndarray]:
     """Compact copies of a fixed channel's fields from a structured array of records."""
     payload = records["payload"]
     return {f: (records[f] if f == "log_time" else payload[f]).copy() for f in spec}
@@ -494,7 +498,7 @@ def take_run(data: bytes, pos: int, cid: int, dtype: np.dtype):
     return k * dtype.itemsize, run
 
 
-def parse_chunk_records(data: bytes, specs: dict, reader: _Reader | None = None,
+def parse_chunk_records(data: bytes, specs: ChannelSpecs, reader: _Reader | None = None,
                         ) -> list[ChunkItem] | None:
     """Split a decompressed chunk into items: (channel id, records) for runs of fixed-size
     messages of known channels (views into ``data``), (None, record bytes) for any other message.
