@@ -76,14 +76,22 @@ def main() -> None:
         print(f"{args.workers} workers, cluster start:     {t_cold:7.2f} s  "
               f"speed-up {t_serial / t_cold:.2f}×")
 
+        t0 = time.perf_counter()
         with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
                               "distributed.nanny.pre-spawn-environ": SAME_AS_HERE_ENVIRON}):
             cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1,
                                    processes=True, dashboard_address=None, silence_logs=50)
+        t_start = time.perf_counter() - t0
         try:
             addr = cluster.scheduler_address
-            run_batch("calibrate", files[:args.workers * 2], options,
-                      BatchSettings(scheduler_address=addr))  # imports and JIT on each worker
+            t0 = time.perf_counter()
+            first = run_batch("calibrate", files[:args.workers], options,
+                              BatchSettings(scheduler_address=addr))  # imports, numba cache
+            t_first = time.perf_counter() - t0
+            first_task = max(r["batch"]["seconds"] for r in first["results"])
+            print(f"  cluster start {t_start:.2f} s; first file on each fresh worker "
+                  f"{t_first:.2f} s wall ({first_task:.2f} s in the task: imports, numba's "
+                  f"cached kernels, against {task_s / len(files):.2f} s warm)")
             t0 = time.perf_counter()
             warm = run_batch("calibrate", files, options, BatchSettings(scheduler_address=addr))
             t_warm = time.perf_counter() - t0

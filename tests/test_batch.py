@@ -213,3 +213,42 @@ def test_an_output_that_is_an_input_is_refused(tmp_path):
              cwd=tmp_path)
     assert r.returncode == 2 and "destroy the input" in r.stderr
     assert data.read_text() == "t,ax,ay,az,gx,gy,gz\n"
+
+
+def _dies_once(command: str, path: str, options: dict, report_path: str | None) -> dict:
+    """The batch task, but its worker process dies the first time it meets the file."""
+    marker = Path(path).with_suffix(".died")
+    if not marker.exists():
+        marker.write_text(str(os.getpid()))
+        os._exit(1)
+    from imucal.batch.tasks import run_file
+
+    return run_file(command, path, options, report_path)
+
+
+def _always_dies(command: str, path: str, options: dict, report_path: str | None) -> dict:
+    os._exit(1)
+
+
+def test_a_dead_worker_is_retried_elsewhere_never_dropped(sessions, tmp_path):
+    import cloudpickle
+
+    from imucal.batch.runner import ALLOWED_FAILURES, BatchSettings, run_batch
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import tests/
+    f = tmp_path / "board04.mcap"
+    f.write_bytes((sessions / "board04.mcap").read_bytes())
+    doc = run_batch("calibrate", [f, tmp_path / "none.mcap"], {"latitude": 50.0},
+                    BatchSettings(workers=2), task=_dies_once)
+    row = doc["results"][0]
+    assert row["ok"] and doc["failed"] == 1  # none.mcap: an error row of its own
+    died = int(f.with_suffix(".died").read_text())
+    assert row["batch"]["worker"] != died  # run again, by a live worker
+    serial = run_batch("calibrate", [f], {"latitude": 50.0}, BatchSettings(workers=0))
+    assert _strip(row) == _strip(serial["results"][0])
+    assert "no such file" in doc["results"][1]["error"]
+
+    doc = run_batch("calibrate", [f], {}, BatchSettings(workers=1), task=_always_dies)
+    row = doc["results"][0]
+    assert doc["failed"] == 1 and not row["ok"]
+    assert "KilledWorker" in row["error"] and str(ALLOWED_FAILURES) in row["error"]

@@ -117,11 +117,15 @@ def report_paths(files: list[Path], report_dir: Path) -> list[Path]:
 def run_batch(command: str, files: list[Path], options: dict[str, Any],
               settings: BatchSettings = DEFAULT_BATCH,
               report_files: list[Path] | None = None,
-              on_result: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+              on_result: Callable[[dict[str, Any]], None] | None = None,
+              task: Callable[..., dict[str, Any]] | None = None) -> dict[str, Any]:
     """Run ``command`` on every file; the batch document ``{"results": [...], "failed": N}``
     with the rows in the order of ``files`` (see :func:`imucal.batch.tasks.run_file`), and
-    ``cluster`` saying where it ran. ``on_result`` is called as each file finishes."""
+    ``cluster`` saying where it ran. ``on_result`` is called as each file finishes; ``task``
+    replaces :func:`~imucal.batch.tasks.run_file` (same arguments and row; for tests)."""
     from imucal.batch.tasks import command_function, run_file
+
+    task = task or run_file
 
     command_function(command)  # an unknown command fails before a cluster starts
     reports = [None if report_files is None else str(p) for p in
@@ -130,24 +134,23 @@ def run_batch(command: str, files: list[Path], options: dict[str, Any],
     rows: list[dict[str, Any] | None] = [None] * len(jobs)
     if settings.workers == 0 and settings.scheduler_address is None:
         for i, (f, r) in enumerate(jobs):
-            rows[i] = run_file(command, f, options, r)
+            rows[i] = task(command, f, options, r)
             if on_result is not None:
                 on_result(rows[i])
         where = {"kind": "serial", "workers": 0}
     else:
-        where = _run_on_dask(command, jobs, options, settings, rows, on_result)
+        where = _run_on_dask(task, command, jobs, options, settings, rows, on_result)
     done = [r for r in rows if r is not None]
     return {"command": command, "results": done,
             "failed": sum(1 for r in done if not r["ok"]), "cluster": where}
 
 
-def _run_on_dask(command: str, jobs: list[tuple[str, str | None]], options: dict[str, Any],
+def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
+                 jobs: list[tuple[str, str | None]], options: dict[str, Any],
                  settings: BatchSettings, rows: list[dict[str, Any] | None],
                  on_result: Callable[[dict[str, Any]], None] | None) -> dict[str, Any]:
     import dask
     from distributed import Client, as_completed
-
-    from imucal.batch.tasks import run_file
 
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
                           "distributed.nanny.pre-spawn-environ": SAME_AS_HERE_ENVIRON}):
@@ -173,7 +176,7 @@ def _run_on_dask(command: str, jobs: list[tuple[str, str | None]], options: dict
                 where["workers"] = len(client.nthreads())
             futures = {}
             for i, (f, r) in enumerate(jobs):
-                fut = client.submit(run_file, command, f, options, r, pure=False,
+                fut = client.submit(task, command, f, options, r, pure=False,
                                     retries=settings.retries, key=f"imucal-{command}-{i}-"
                                     f"{os.getpid()}-{id(jobs)}")
                 futures[fut] = i

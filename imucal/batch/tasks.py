@@ -131,12 +131,9 @@ def run_file(command: str, path: str, options: dict[str, Any],
     except Exception as exc:  # noqa: BLE001 - every failure of a file is its row's error
         error = _error_text(exc)
         notes = _stderr_lines(err.getvalue())
-    if error is None:
-        from imucal.batch.identity import board_identity
+    from imucal.batch.identity import board_identity
 
-        board = board_identity(path, options)
-    else:
-        board = {"id": f"file:{Path(path).name}", "source": "file name"}
+    board = board_identity(path, options)  # a file the command refused may name its board
     clash = ROW_KEYS.intersection(obj)
     if clash:  # never: the commands' JSON has none of these keys
         raise RuntimeError(f"{command} --json has the batch row's keys {sorted(clash)}")
