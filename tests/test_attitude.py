@@ -10,7 +10,11 @@ from conftest import SHARED_DATA, run_cli
 
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.compensation import compensate
-from imucal.algo.attitude.complementary import complementary_angles, complementary_masked
+from imucal.algo.attitude.complementary import (
+    complementary_angles,
+    complementary_angles_reference,
+    complementary_masked,
+)
 from imucal.algo.attitude.gyro_integration import strapdown, strapdown_reference
 from imucal.analysis.fuse import fuse, inclination_rmse_deg
 from imucal.analysis.fuse_settings import fuse_settings
@@ -34,9 +38,12 @@ def test_complementary_masked_equals_lfilter():
     g = rng.normal(0, 0.5, (3000, 3))
     a = np.array([0, 0, 9.81]) + rng.normal(0, 0.3, (3000, 3))
     t = np.arange(3000) * 0.01
-    r1, p1, _ = complementary_angles(g, a, t, 0.93)
+    r1, p1, y1 = complementary_angles_reference(g, a, t, 0.93)
     r2, p2 = complementary_masked(g, a, t, np.full(3000, 0.93))
     assert np.allclose(r1, r2, atol=1e-12) and np.allclose(p1, p2, atol=1e-12)
+    r3, p3, y3 = complementary_angles(g, a, t, 0.93)
+    assert np.allclose(r1, r3, atol=1e-12) and np.allclose(p1, p3, atol=1e-12)
+    assert np.array_equal(y1, y3)
 
 
 @pytest.mark.parametrize("order", [1, 3])

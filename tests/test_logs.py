@@ -474,13 +474,14 @@ def test_import_a_ulog_and_a_dataflash_log(tmp_path):
 
 @needs_data
 def test_ulog_message_walk_compiled_equals_reference():
-    from imucal.logs.ulog import message_walk_end, message_walk_end_reference
+    from imucal.logs.ulog import _walk_end_bytes, message_walk_end, message_walk_end_reference
 
     for name in ULOGS:
         raw = np.fromfile(FLIGHT / name, np.uint8)
         for cut in (raw.size, raw.size - 1, raw.size * 2 // 3, 17, 18):
             buf = raw[:cut]
-            assert message_walk_end(buf, 16) == message_walk_end_reference(buf, 16)
+            assert message_walk_end(buf, 16) == message_walk_end_reference(buf, 16) \
+                == _walk_end_bytes(buf.tobytes(), 16)
         if name != "sample_appended_multiple.ulg":  # appended data need not walk cleanly
             assert message_walk_end(raw, 16) == raw.size  # a complete file ends on its size
 

@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from imucal._numba import njit, prange
 
@@ -183,6 +182,8 @@ def edf_simple(n: float, m: np.ndarray, alpha: np.ndarray) -> np.ndarray:
 
 def confidence_interval(dev: np.ndarray, edf: np.ndarray, ci: float = 0.683):
     """χ² confidence interval of a deviation with ``edf`` degrees of freedom."""
+    from scipy import stats  # ≈ 0.6 s to import: only here (issue 19 item 3)
+
     lo_q = stats.chi2.ppf(0.5 + ci / 2, edf)
     hi_q = stats.chi2.ppf(0.5 - ci / 2, edf)
     return dev * np.sqrt(edf / lo_q), dev * np.sqrt(edf / hi_q)

@@ -115,8 +115,24 @@ def message_walk_end(buf: np.ndarray, start: int) -> int:
     return pos if pos >= n else n + 1
 
 
+SMALL_LOG_BYTES = 8 << 20
+"""Below this the walk runs in plain Python (a few ms per MB, less than pyulog's own parse and
+than loading numba to compile it: issue 19 item 3); above it, compiled."""
+
+
+def _walk_end_bytes(data: bytes, start: int) -> int:
+    """:func:`message_walk_end_reference` over ``bytes`` (indexing bytes is the fast plain way)."""
+    pos, n = start, len(data)
+    while pos + 3 <= n:
+        pos += 3 + data[pos] + (data[pos + 1] << 8)
+    return pos if pos >= n else n + 1
+
+
 def cut_short(path: Path) -> bool:
     """A ULog has no end marker: it was cut short when its last message is incomplete."""
+    if path.stat().st_size <= SMALL_LOG_BYTES:
+        data = path.read_bytes()
+        return len(data) > 16 and _walk_end_bytes(data, 16) > len(data)
     buf = np.fromfile(path, np.uint8)
     return buf.size > 16 and message_walk_end(buf, 16) > buf.size
 

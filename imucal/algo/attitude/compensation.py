@@ -20,7 +20,6 @@ attitude), ``compensation_euler`` to roll and pitch as the thesis writes it. Yaw
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
@@ -30,6 +29,8 @@ from imucal.algo.attitude.tilt import initial_attitude, tilt_angles
 
 def filter_coefficients(order: int, time_constant: float, dt: float):
     """Discrete (b, a) of F(p) for the sample period dt."""
+    from scipy import signal  # ≈ 1 s to import: only for this method (issue 19 item 3)
+
     t = float(time_constant)
     if t <= 0:
         raise ValueError("time constant must be positive")
@@ -46,6 +47,8 @@ def filter_coefficients(order: int, time_constant: float, dt: float):
 def compensate(x_gyro: np.ndarray, x_acc: np.ndarray, dt: float, order: int,
                time_constant: float) -> np.ndarray:
     """x̂ = x_gyro − F·(x_gyro − x_acc) for angle series (radians; differences wrapped)."""
+    from scipy import signal
+
     b, a = filter_coefficients(order, time_constant, dt)
     # the difference, wrapped to (−π, π] and then made continuous across ±π crossings
     e = np.unwrap(np.angle(np.exp(1j * (np.asarray(x_gyro) - np.asarray(x_acc)))))
@@ -80,6 +83,8 @@ def compensation(gyro, accel, t, rate_hz: float, order: int = 3,
     eps = kernels.tilt_error(q_g, np.ascontiguousarray(accel, float))
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / rate_hz
     b, a = filter_coefficients(order, time_constant, dt)
+    from scipy import signal
+
     zi = signal.lfilter_zi(b, a)[:, None] * eps[0][None, :]
     corr, _ = signal.lfilter(b, a, eps, axis=0, zi=zi)
     return kernels.world_correct(np.ascontiguousarray(corr), q_g)

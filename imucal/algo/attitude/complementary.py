@@ -4,15 +4,16 @@
 
 with dt from the timestamps; roll uses gx, pitch gy (the thesis' small-angle form), yaw is the
 integrated gz. K = 0 is the accelerometer alone, K = 1 the gyro alone (drifts). The equivalent
-time constant is T = K·dt/(1 − K). Constant K: a first-order IIR filter, run with
-``scipy.signal.lfilter``; ``complementary_masked`` takes a per-sample K (compiled), used to hold
-out accelerometer samples, and equals the lfilter version for constant K (a test keeps it so).
+time constant is T = K·dt/(1 − K). Constant K: a first-order IIR filter; it runs in the same
+compiled recursion as ``complementary_masked`` (a per-sample K, used to hold out accelerometer
+samples), so the default ``fuse`` does not import ``scipy.signal`` (≈ 1 s; issue 19 item 3).
+``complementary_angles_reference`` is the filter by ``scipy.signal.lfilter``; a test keeps
+them equal.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 from imucal._numba import njit
 from imucal.algo import quaternion as quat
@@ -28,6 +29,19 @@ def _dt(t: np.ndarray) -> np.ndarray:
 
 def complementary_angles(gyro, accel, t, gain: float):
     """(roll, pitch, yaw) in rad."""
+    k = float(gain)
+    if not 0.0 <= k <= 1.0:
+        raise ValueError("gain must be within 0..1")
+    roll, pitch = complementary_masked(gyro, accel, t, np.full(len(t), k))
+    dt = _dt(np.asarray(t, float))
+    yaw = np.cumsum(gyro[:, 2] * dt) - gyro[0, 2] * dt[0]
+    return roll, pitch, yaw
+
+
+def complementary_angles_reference(gyro, accel, t, gain: float):
+    """:func:`complementary_angles` as a first-order IIR filter by ``scipy.signal.lfilter``."""
+    from scipy import signal
+
     k = float(gain)
     if not 0.0 <= k <= 1.0:
         raise ValueError("gain must be within 0..1")

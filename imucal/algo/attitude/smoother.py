@@ -29,7 +29,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from imucal.algo.attitude import kernels
 from imucal.algo.attitude.gyro_integration import strapdown
@@ -106,6 +105,8 @@ def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
         keep = ~leave_out
         a_i = np.stack([np.interp(t, t[keep], a_i[keep, c]) for c in range(3)], axis=1)
     fc = math.sqrt(2.0) / (2.0 * math.pi * tau_s)
+    from scipy import signal  # only when the smoother runs (issue 19 item 3)
+
     sos = signal.butter(2, min(fc, 0.45 * rate_hz), fs=rate_hz, output="sos")
     lp = signal.sosfiltfilt(sos, a_i, axis=0) if len(t) > 12 else a_i
     return kernels.align_vertical(q_i, np.ascontiguousarray(lp))
