@@ -209,7 +209,7 @@ class QuaternionFilterResult:
     """1σ of the bias estimate, N×3, rad/s (√diag P)."""
     rest: np.ndarray
     """Rest flags (rest updates of the bias), N."""
-    turning: np.ndarray | None = None
+    turning: np.ndarray
     """Samples where the turn condition holds (accelerometer norm above g while turning about
     the vertical; left out once it has held for disturbance_min_s), N."""
 
@@ -517,7 +517,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                   and np.sum((rsa - ra) ** 2) < c.rest_acc_mps2 ** 2)
         steady_time = steady_time + dt if steady else 0.0
         if steady_time >= c.rest_min_s and np.linalg.norm(rg - b) < c.turn_rate_rad_s:
-            g_ref = np.linalg.norm(ra)
+            g_ref = float(np.linalg.norm(ra))
         if steady and estimate:
             d = rg - b
             steady = d @ np.linalg.solve(P + c.rest_gate_var * np.eye(3), d) < c.rest_gate2
@@ -565,15 +565,16 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             grow = np.diag(P) < c.bias_p0
             extra = 0.0 if p_extra is None else p_extra[k]
             P = P + np.diag(np.where(grow, c.bias_v_per_s * dt + extra, 0.0))
-            H = W = e = None
+            update: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (H, W, e)
             if at_rest:
-                H, W, e = np.eye(3), np.full(3, c.w_rest), rg - b
+                update = np.eye(3), np.full(3, c.w_rest), rg - b
             elif corr is not None and not disturbed:
-                H = y[3:12].reshape(3, 3)
-                e = np.concatenate([-corr / dt + y[12:14], [0.0]]) - H @ b
-                e = np.clip(e, -c.bias_clip_rad_s, c.bias_clip_rad_s)
-                W = np.array([c.w_motion, c.w_motion, c.w_vertical])
-            if H is not None:
+                Hm = y[3:12].reshape(3, 3)
+                em = np.concatenate([-corr / dt + y[12:14], [0.0]]) - Hm @ b
+                update = (Hm, np.array([c.w_motion, c.w_motion, c.w_vertical]),
+                          np.clip(em, -c.bias_clip_rad_s, c.bias_clip_rad_s))
+            if update is not None:
+                H, W, e = update
                 K = P @ H.T @ np.linalg.inv(H @ P @ H.T + np.diag(W))
                 b = b + K @ e
                 P = P - K @ H @ P
