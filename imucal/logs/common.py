@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
@@ -172,17 +173,47 @@ def is_frd_log(data) -> bool:
     return data.log_info is not None and data.log_info.get("frame") == FRD_FRAME_NOTE
 
 
-def calibration_in_frd(cal: dict) -> dict:
+class FrdCorrection(TypedDict):
+    """One sensor's correction in the FRD frame (corrected = matrix @ (measured − bias))."""
+
+    bias: list[float]
+    matrix: list[list[float]]
+
+
+class _FrdCalibrationBase(TypedDict):
+    frame: str
+    model: str
+
+
+class FrdCalibration(_FrdCalibrationBase, total=False):
+    """The calibration file's ``log_frame`` object (docs/conventions.md): accel and gyro only
+    when the calibration has them."""
+
+    accel: FrdCorrection
+    gyro: FrdCorrection
+
+
+def _correction_in_frd(cal: dict, sensor: str) -> FrdCorrection | None:
+    """cal[sensor]'s {bias, matrix} with M = diag(1, −1, −1): b_FRD = M·b, C_FRD = M·C·M."""
+    if sensor not in cal or "bias" not in cal[sensor]:
+        return None
+    m = FRD_TO_SENSOR
+    b = np.asarray(cal[sensor]["bias"], float)
+    c = np.asarray(cal[sensor].get("matrix", np.eye(3)), float)
+    return {"bias": (m * b).tolist(), "matrix": (m[:, None] * c * m[None, :]).tolist()}
+
+
+def calibration_in_frd(cal: dict) -> FrdCalibration:
     """A calibration file's accel/gyro {bias, matrix} (sensor frame, corrected = C·(m − b)) in
     the FRD frame a flight controller uses: with M = diag(1, −1, −1), b_FRD = M·b and
     C_FRD = M·C·M (the same correction, written for FRD readings)."""
-    m = FRD_TO_SENSOR
-    out = {"frame": "FRD (x forward, y right, z down)", "model": "corrected = matrix @ (measured - bias)"}
-    for sensor in ("accel", "gyro"):
-        if sensor in cal and "bias" in cal[sensor]:
-            b = np.asarray(cal[sensor]["bias"], float)
-            c = np.asarray(cal[sensor].get("matrix", np.eye(3)), float)
-            out[sensor] = {"bias": (m * b).tolist(), "matrix": (m[:, None] * c * m[None, :]).tolist()}
+    out: FrdCalibration = {"frame": "FRD (x forward, y right, z down)",
+                           "model": "corrected = matrix @ (measured - bias)"}
+    accel, gyro = _correction_in_frd(cal, "accel"), _correction_in_frd(cal, "gyro")
+    if accel is not None:
+        out["accel"] = accel
+    if gyro is not None:
+        out["gyro"] = gyro
     return out
 
 
@@ -191,7 +222,7 @@ def euler_deg_to_q(roll_deg, pitch_deg, yaw_deg) -> np.ndarray:
     return quat.from_euler(np.radians(roll_deg), np.radians(pitch_deg), np.radians(yaw_deg))
 
 
-def attitude_on(t: np.ndarray, t_ref: np.ndarray, q_ref: np.ndarray,
+def attitude_on(t: np.ndarray, t_ref: np.ndarray | None, q_ref: np.ndarray,
                 max_gap_s: float = 0.5) -> np.ndarray:
     """The reference attitude slerped onto times ``t``; NaN outside it and where its own
     samples are more than ``max_gap_s`` apart."""

@@ -289,8 +289,8 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         for p in PARAMETERS:
             if p in last:
                 meta[f"param.{p}"] = f"{last[p]:g}"
-    tus = [d["TimeUS"] for n in ("IMU", "ATT", "GPS", "BARO") if (d := recs.get(n)) is not None
-           and "TimeUS" in d and len(d["TimeUS"])]
+    tus = [r["TimeUS"] for n in ("IMU", "ATT", "GPS", "BARO") if (r := recs.get(n)) is not None
+           and "TimeUS" in r and len(r["TimeUS"])]
     if tus:
         span = (max(int(x.max()) for x in tus) - min(int(x.min()) for x in tus)) * 1e-6
         meta["log_duration_s"] = f"{span:.3f}"

@@ -80,7 +80,7 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = 
     log_ns = (np.int64(info["t0_log_ns"]) + np.rint(data.t * 1e9).astype(np.int64)).astype(
         np.uint64)
     dev_us = log_ns // np.uint64(1000)
-    meta = dict(info["metadata"])
+    meta: dict[str, str] = dict(info["metadata"])
     meta.update({
         "file": source_file or data.name, "format": info["format"],
         "source": data.source, "frame": info["frame"], "time_base": info["time_base"],

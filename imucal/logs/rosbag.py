@@ -10,6 +10,7 @@ the log's attitude reference.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -57,7 +58,22 @@ def _layout(frame_len: int) -> np.dtype:
                      ("linear_acceleration_covariance", "<f8", (9,))])
 
 
-def _decode(reader, con, raws: list[bytes], log_ns: np.ndarray) -> dict[str, np.ndarray]:
+class _ImuMessages(TypedDict):
+    """One Imu topic's messages, decoded (:func:`_decode`)."""
+
+    stamp: np.ndarray
+    """header.stamp, ns (int64)."""
+    q: np.ndarray
+    """orientation, N×4, x y z w."""
+    qcov: np.ndarray
+    """orientation_covariance[0] (−1: no orientation)."""
+    gyro: np.ndarray
+    accel: np.ndarray
+    frame: str
+    """header.frame_id (of the last message)."""
+
+
+def _decode(reader, con, raws: list[bytes], log_ns: np.ndarray) -> _ImuMessages:
     """stamp (ns), orientation (x y z w), its covariance[0], gyro, accel, frame_id of the
     messages: with numpy when they are plain little-endian CDR of one size, else one by one."""
     cdr = getattr(con.ext, "serialization_format", None) == "cdr"  # ROS 1 bags are not CDR
@@ -138,7 +154,8 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     if id(src) not in streams:
         raise ImucalError(f"{name}: no sensor_msgs/msg/Imu topic {sel.topic!r}")
     t, d, base = streams[id(src)]
-    att_t = att_q = None
+    att_t: np.ndarray | None = None
+    att_q: np.ndarray | None = None
     has_q = (d["qcov"] != -1) & (np.linalg.norm(d["q"], axis=1) > 0.5)
     if has_q.any():
         att_t = t[has_q]

@@ -67,8 +67,9 @@ def _interp3(t: np.ndarray, tp: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(t, tp, v[:, i]) for i in range(3)], axis=-1)
 
 
-def _unroll_fifo(d: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t_s, N×3 SI values, device ids) of every sample of a *_fifo topic."""
+def _unroll_fifo(d: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(t_s, N×3 SI values, device ids or None when the topic has none) of every sample of a
+    *_fifo topic."""
     n = d["samples"].astype(np.int64)
     k_max = max(int(n.max()) if n.size else 0, 1)
     have = [k for k in range(k_max) if f"x[{k}]" in d]
