@@ -257,6 +257,14 @@ def fit_temperature_model(temp_c: np.ndarray, values: np.ndarray,
     if bins is None:
         bins = bin_by_temperature(temp_c, values, settings.bin_width_c, settings.min_bin_samples,
                                   settings.clip_mad)
+    return fit_temperature_bins(bins, settings)
+
+
+def fit_temperature_bins(bins: TemperatureBins,
+                         settings: TemperatureFitSettings = DEFAULT_TEMPERATURE_FIT
+                         ) -> TemperatureFit:
+    """bias(T) per axis from temperature bins made already (by :func:`bin_by_temperature`, or
+    learnt on the device). The caller checks there are enough bins (at least max order + 3)."""
     center = 0.5 * (bins.t_min_c + bins.t_max_c)
     half = max(0.5 * (bins.t_max_c - bins.t_min_c), 1e-6)
     axes = [fit_axis(bins.temp_c, bins.value[:, i], bins.sem[:, i], center, half, settings)

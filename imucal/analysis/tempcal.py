@@ -21,7 +21,7 @@ from imucal.algo.temperature_model import (
     TemperatureFit,
     TemperatureFitSettings,
     bin_by_temperature,
-    fit_temperature_model,
+    fit_temperature_bins,
 )
 from imucal.errors import ImucalError
 from imucal.io.calibration_file import (
@@ -272,7 +272,7 @@ def tempcal(data: ImuData, settings: TempcalSettings = DEFAULT_TEMPCAL,
     for cols in (slice(0, 3), slice(3, 6)):
         b = type(bins)(bins.temp_c, bins.value[:, cols], bins.sem[:, cols], bins.count,
                        bins.t_min_c, bins.t_max_c)
-        fits.append(fit_temperature_model(None, None, fit_settings, bins=b))
+        fits.append(fit_temperature_bins(b, fit_settings))
     accel, gyro = fits
     if static is not None:
         ref = static.reference_temperature_c
@@ -384,8 +384,8 @@ def tempcal_from_bins(accel: tuple[np.ndarray, np.ndarray, np.ndarray],
                               f"needs {settings.min_span_c:g} °C: let the learning run longer "
                               "(from a colder start)")
         b = TemperatureBins(t, v, np.zeros_like(v), n, float(t.min()), float(t.max()))
-        fits.append(fit_temperature_model(None, None, TemperatureFitSettings(
-            order=settings.order, max_order=settings.max_order), bins=b))
+        fits.append(fit_temperature_bins(b, TemperatureFitSettings(
+            order=settings.order, max_order=settings.max_order)))
     acc, gyr = fits
     lo, hi = max(acc.bins.t_min_c, gyr.bins.t_min_c), min(acc.bins.t_max_c, gyr.bins.t_max_c)
     # one valid range for both sensors: the temperatures both were learnt over

@@ -11,6 +11,8 @@ import typer
 from rich.table import Table
 
 from imucal.commands.common import (
+    ACCEL_UNIT,
+    GYRO_UNIT,
     AccelRange,
     AccelUnit,
     GyroRange,
@@ -68,8 +70,8 @@ def tempcal_cmd(
     min_span: Annotated[float, typer.Option(help="Smallest temperature span accepted, °C.")]
     = 10.0,
     json_out: JsonFlag = False,
-    accel_unit: AccelUnit = "mps2",
-    gyro_unit: GyroUnit = "rads",
+    accel_unit: AccelUnit = ACCEL_UNIT,
+    gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = 2,
     gyro_range: GyroRange = 250,
     imu: ImuInstance = None,
@@ -133,7 +135,7 @@ def tempcal_cmd(
         log_accel_id, log_gyro_id = px4_device_ids(data)
     px4_accel_id = log_accel_id if px4_accel_id is None else px4_accel_id
     px4_gyro_id = log_gyro_id if px4_gyro_id is None else px4_gyro_id
-    if static_json is not None and "temperature_model" in static_json:
+    if calibration is not None and static_json is not None and "temperature_model" in static_json:
         result.warnings.append(f"{calibration.name} already had a temperature model: replaced")
     obj = result.to_json()
     if exporting:
