@@ -234,6 +234,7 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
             if got < samples_per_pose:
                 rec.stats.ended_by = "stopped"
                 break
+            assert stop_counter is not None  # the still period and the pose were recorded
             block = rec.last(samples_per_pose)
             a = block[:, 0:3] * rec.config.accel_scale
             g = block[:, 4:7] * rec.config.gyro_scale
@@ -313,13 +314,14 @@ class WarmupTracker:
     def __init__(self, settings: WarmupCaptureSettings = DEFAULT_WARMUP_CAPTURE):
         self.settings = settings
         self.history: deque[tuple[float, float]] = deque()
-        self.t_min = self.t_max = None
+        self.t_min: float | None = None
+        self.t_max: float | None = None
         self.rate_c_per_min = 0.0
         self.reason = ""
 
     @property
     def span_c(self) -> float:
-        return 0.0 if self.t_min is None else self.t_max - self.t_min
+        return 0.0 if self.t_min is None or self.t_max is None else self.t_max - self.t_min
 
     def _at(self, t: float) -> float:
         """Mean temperature over the 5 s up to device time t (the sensor's noise averaged)."""

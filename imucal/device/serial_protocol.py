@@ -214,7 +214,7 @@ class FrameDecoder:
                 pos += 1  # a CRC failure: resynchronise from the next byte
                 continue
             body = bytes(buf[pos + 2: pos + 4 + length])
-            (crc,) = struct.unpack_from("<H", buf, pos + 4 + length)
+            (crc,) = struct.unpack_from("<H", buf.data, pos + 4 + length)
             if crc16(body) != crc:
                 self.crc_errors += 1
                 self.skipped_bytes += 1

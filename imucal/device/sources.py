@@ -35,7 +35,7 @@ class _Unwrap32:
     """u32 device counters/timestamps → monotonically continued u64."""
 
     def __init__(self) -> None:
-        self.last = None
+        self.last: int | None = None
         self.base = 0
 
     def __call__(self, v: np.ndarray) -> np.ndarray:
@@ -435,7 +435,9 @@ class SimSource:
             if self.done and not self.buf:
                 raise DeviceGone("the simulated recording ended")
             return None
-        return Chunk(*(np.concatenate([o[i] for o in out]) for i in range(4)))
+        raw, counter, device_time_us, log_time_ns = (np.concatenate([o[i] for o in out])
+                                                     for i in range(4))
+        return Chunk(raw, counter, device_time_us, log_time_ns)
 
     def close(self) -> None:
         pass
