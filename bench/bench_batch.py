@@ -26,7 +26,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from imucal.batch.runner import (  # noqa: E402
     ALLOWED_FAILURES,
-    SAME_AS_HERE_ENVIRON,
     BatchSettings,
     run_batch,
 )
@@ -77,8 +76,7 @@ def main() -> None:
               f"speed-up {t_serial / t_cold:.2f}×")
 
         t0 = time.perf_counter()
-        with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
-                              "distributed.nanny.pre-spawn-environ": SAME_AS_HERE_ENVIRON}):
+        with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
             cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1,
                                    processes=True, dashboard_address=None, silence_logs=50)
         t_start = time.perf_counter() - t0

@@ -19,9 +19,14 @@ ROOT = Path(__file__).resolve().parents[1]
 pytest.importorskip("distributed")
 
 
-def _cli(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""How a single-file run matches a batch row to the last digit (imucal/batch/tasks.py)."""
+
+
+def _cli(*args: str, cwd: Path, timeout: float = 600,
+         env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "imucal", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout, env=dict(os.environ, **(env or {})))
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +73,8 @@ def test_serial_rows_are_the_single_file_json(sessions, serial_doc):
     rows = {Path(r["file"]).name: r for r in serial_doc["results"]}
     assert len(rows) == 12 and serial_doc["failed"] == 0
     for name in ("board03.mcap", "board01-again.mcap"):
-        r = _cli("calibrate", str(sessions / name), "--latitude", "50", "--json", cwd=sessions)
+        r = _cli("calibrate", str(sessions / name), "--latitude", "50", "--json", cwd=sessions,
+                 env=ONE_BLAS_THREAD)
         assert r.returncode == 0, r.stderr
         assert _strip(rows[name]) == _unstamped(json.loads(r.stdout))
 
@@ -107,10 +113,7 @@ def test_external_scheduler_equals_serial(sessions, serial_doc, tmp_path):
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
         procs.append(subprocess.Popen([str(dask), "worker", addr,
-                                       "--nthreads", "1", "--no-dashboard",
-                                       # no nanny: the worker keeps this machine's BLAS
-                                       # threading (docs/batch.md, "Same numbers")
-                                       "--no-nanny"], cwd=tmp_path,
+                                       "--nthreads", "1", "--no-dashboard"], cwd=tmp_path,
                                       env=env, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL))
         from distributed import Client
@@ -252,3 +255,27 @@ def test_a_dead_worker_is_retried_elsewhere_never_dropped(sessions, tmp_path):
     row = doc["results"][0]
     assert doc["failed"] == 1 and not row["ok"]
     assert "KilledWorker" in row["error"] and str(ALLOWED_FAILURES) in row["error"]
+
+
+@pytest.mark.parametrize("command, scenario, args", [
+    ("drift", "static", ["--window", "50"]),
+    ("fuse", "flight", ["--method", "quaternion", "--tau", "2"]),
+])
+def test_other_commands_rows_are_their_json(tmp_path, command, scenario, args):
+    """`batch drift` / `batch fuse` pass the command's own options and give its JSON."""
+    from imucal.sim.simulator import SimSettings, simulate
+
+    files = []
+    for seed in (1, 2, 3):
+        p = tmp_path / f"{scenario}{seed}.mcap"
+        simulate(SimSettings(scenario=scenario, seed=seed, duration_s=20.0)).write(p)
+        files.append(p)
+    r = _cli("batch", command, str(tmp_path), *args, "--workers", "0", "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["failed"] == 0 and len(doc["results"]) == 3 and len(doc["boards"]) == 3
+    single = _cli(command, str(files[1]), *args, "--json", cwd=tmp_path, env=ONE_BLAS_THREAD)
+    assert single.returncode == 0, single.stderr
+    assert _strip(doc["results"][1]) == _unstamped(json.loads(single.stdout))
+    key = "gyro_noise_density_x" if command == "drift" else "inclination_rmse_deg"
+    assert all(key in doc["values"][str(f)] for f in files)

@@ -22,12 +22,6 @@ their metadata.yaml, are taken whole)."""
 RETRIES = 2
 """How often Dask re-runs a task that raised (a file's own errors never raise: they are rows)."""
 
-SAME_AS_HERE_ENVIRON = {"MALLOC_TRIM_THRESHOLD_": 65536}
-"""Local workers' ``distributed.nanny.pre-spawn-environ``: Dask's default also pins OpenBLAS/MKL/
-OpenMP to one thread, and a BLAS with another thread count sums in another order, so the last
-digits of a fit would differ from the single-file command's. Local workers keep this process's
-BLAS settings instead: a row is then the single-file command's JSON to the last digit."""
-
 ALLOWED_FAILURES = 3
 """How often a task may be on a worker that died before Dask gives up on it (Dask's
 ``distributed.scheduler.allowed-failures``); the file then becomes an error row."""
@@ -152,8 +146,7 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
     import dask
     from distributed import Client, as_completed
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
-                          "distributed.nanny.pre-spawn-environ": SAME_AS_HERE_ENVIRON}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
         cluster = None
         if settings.scheduler_address is not None:
             try:

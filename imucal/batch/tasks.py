@@ -6,6 +6,13 @@ prints exactly one JSON object and nothing else). So a batch row holds exactly w
 ``imucal <command> FILE --json`` prints — same options, same library call, same numbers — and
 the command stays the only place its options and its JSON are defined.
 
+Every task runs with one BLAS/OpenMP thread (threadpoolctl): one task per core is the batch's
+parallelism, more BLAS threads per task only oversubscribe the cores (≈ 50 % slower with two
+workers on two cores), and a fixed thread count fixes BLAS's summation order, so a row has the
+same digits serially, on local workers and on any cluster — those of the single-file command
+run with one BLAS thread (``OPENBLAS_NUM_THREADS=1``; with more threads a fit's last digits,
+≈ 1e-12 relative, can differ).
+
 A bad file is not an exception of the task: it becomes a row with ``ok: false`` and the one-line
 message the command would have printed (the same wording as the error boundary, imucal/cli.py).
 Only a dead worker fails a task, and Dask then retries it elsewhere (imucal/batch/runner.py).
@@ -118,7 +125,9 @@ def run_file(command: str, path: str, options: dict[str, Any],
             kwargs.update(output=Path(report_path), summary=Path(summary))
         else:
             kwargs["json_out"] = True
-        with warnings.catch_warnings(record=True) as caught, \
+        from threadpoolctl import threadpool_limits
+
+        with warnings.catch_warnings(record=True) as caught, threadpool_limits(limits=1), \
                 contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             warnings.simplefilter("always")
             fn(Path(path), **kwargs)

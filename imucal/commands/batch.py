@@ -70,7 +70,7 @@ def _batch_command(command: str):
         _run(command, kwargs, **batch)
 
     run.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
-    first = inspect.cleandoc(single.__doc__ or "").split("\n\n")[0]
+    first = " ".join(inspect.cleandoc(single.__doc__ or "").split("\n\n")[0].split())
     run.__doc__ = (f"`imucal {command}` on every file: {first}\n\nOne Dask task per file; "
                    "each row is exactly what the single-file command prints with --json. Exit "
                    "code 1 when any file failed.")
