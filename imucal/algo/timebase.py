@@ -33,14 +33,26 @@ def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray) -> Timebase:
     if n < 2:
         return Timebase(np.zeros(n), float("nan"), 0.0, False)
     x = (c - c[0]).astype(np.float64)
-    y = ts - ts[0]
+    y = ts
+    y -= ts[0]  # ts is this function's own copy: in place (memory, issue 19 item 5)
     xm, ym = x.mean(), y.mean()
-    sxx = np.dot(x - xm, x - xm)
-    slope = float(np.dot(x - xm, y - ym) / sxx) if sxx > 0 else float("nan")
+    dx = x - xm
+    sxx = np.dot(dx, dx)
+    if sxx > 0:
+        dy = y - ym
+        slope = float(np.dot(dx, dy) / sxx)
+        del dy
+    else:
+        slope = float("nan")
     if not np.isfinite(slope) or slope <= 0:
         return Timebase(y, float(np.median(np.diff(y))) if n > 1 else float("nan"), 0.0, False)
-    resid = y - (ym + slope * (x - xm))
-    rms = float(np.sqrt(np.mean(resid**2)))
+    dx *= slope  # resid = y − (ym + slope·(x − xm)), without further N-sample arrays
+    dx += ym
+    np.subtract(y, dx, out=dx)
+    dx *= dx
+    rms = float(np.sqrt(np.mean(dx)))
+    del dx
     if rms < 0.25 * slope:
-        return Timebase(slope * x, slope, rms, True)
+        x *= slope
+        return Timebase(x, slope, rms, True)
     return Timebase(y, slope, rms, False)

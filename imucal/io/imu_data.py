@@ -105,11 +105,15 @@ def from_session(session: Session, name: str = "") -> ImuData:
     raw = session.raw
     accel = raw[:, 0:3] * cfg.accel_scale
     gyro = raw[:, 4:7] * cfg.gyro_scale
-    temp = mpu6050.temperature_c(raw[:, 3].astype(np.float64))
+    temp = raw[:, 3].astype(np.float64)  # in place: no second N-sample temporary
+    temp /= mpu6050.TEMP_SENSITIVITY
+    temp += mpu6050.TEMP_OFFSET_C  # = mpu6050.temperature_c, the same operations
     if session.metadata.get("imucal.import", {}).get("temperature") == "none":
         temp = None  # imported from a log without temperature (imucal/logs/import_session.py)
-    sat = np.concatenate([raw[:, 0:3], raw[:, 4:7]], axis=1)
-    saturated = (sat == 32767) | (sat == -32768)
+    saturated = np.empty((len(raw), 6), bool)  # column by column: bool temporaries only
+    for j, k in enumerate((0, 1, 2, 4, 5, 6)):
+        np.equal(raw[:, k], 32767, out=saturated[:, j])
+        saturated[:, j] |= raw[:, k] == -32768
     rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
     notes = []
     if not tb.fitted and session.samples > 1:
@@ -120,10 +124,16 @@ def from_session(session: Session, name: str = "") -> ImuData:
         pos = np.searchsorted(tc, counter)
         pos = np.clip(pos, 0, len(tc) - 1)
         ok = tc[pos] == counter
-        truth_q = np.full((session.samples, 4), np.nan)
-        truth_omega = np.full((session.samples, 3), np.nan)
-        truth_q[ok] = session.truth.q[pos[ok]]
-        truth_omega[ok] = session.truth.omega[pos[ok]]
+        del tc
+        if ok.all():  # the usual case: gathered straight into the result, no temporaries
+            truth_q = np.take(session.truth.q, pos, axis=0)
+            truth_omega = np.take(session.truth.omega, pos, axis=0)
+        else:
+            truth_q = np.full((session.samples, 4), np.nan)
+            truth_omega = np.full((session.samples, 3), np.nan)
+            truth_q[ok] = session.truth.q[pos[ok]]
+            truth_omega[ok] = session.truth.omega[pos[ok]]
+        del pos, ok
     poses = []
     for p in session.poses:
         a = int(np.searchsorted(counter, p.start_counter, side="left"))
