@@ -270,7 +270,8 @@ def test_capture_live_1khz_reaches_the_viewer_and_the_file_holds_everything(tmp_
     # some tens of ms while its subscriptions are set up)
     steady = lat_ms[recv > c.subscribed_ns + 500_000_000]
     p99 = np.percentile(steady, 99)
-    assert p99 < 50, f"latency median {np.median(steady):.1f} ms, p99 {p99:.1f} ms"
+    assert p99 < 50, (f"latency median {np.median(steady):.1f} ms, p99 {p99:.1f} ms (load "
+                      f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     assert lat_ms.min() > -5  # the timestamps are the samples' host times, not later
     # SI: the same samples at the nominal sensitivity
     si = np.frombuffer(b"".join(c.topic(lm.SI_TOPIC).payloads), lm.SI_PAYLOAD)
