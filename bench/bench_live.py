@@ -28,6 +28,7 @@ import numpy as np
 
 def run(duration: float, live: str, out: Path) -> tuple[float, dict]:
     """CPU seconds of one capture; ``live``: "" (off), "alone" (no viewer) or "viewer"."""
+    out.unlink(missing_ok=True)  # a capture never replaces a recording
     cmd = [sys.executable, "-m", "imucal", "capture", "--source", "sim", "--rate", "1000",
            "--duration", str(duration), "-o", str(out)]
     if live:
