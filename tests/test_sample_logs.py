@@ -32,3 +32,5 @@ def test_sample_log_is_reproducible(tmp_path, command):
     assert np.array_equal(a.raw, b.raw) and np.array_equal(a.counter, b.counter)
     assert np.array_equal(a.truth.q, b.truth.q)
     assert a.truth_params == b.truth_params
+    # bit for bit: a writer change that alters the file's bytes must regenerate the logs
+    assert shipped.read_bytes() == (tmp_path / "again.mcap").read_bytes()
