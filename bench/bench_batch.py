@@ -104,6 +104,12 @@ def main() -> None:
                        a["accel"] == b["accel"] for a, b in
                        zip(serial["results"], warm["results"], strict=True))
             print(f"  rows equal to the serial run to the last digit: {same}")
+            t0 = time.perf_counter()
+            run_batch("calibrate", files, options, BatchSettings(workers=0))
+            t_serial2 = time.perf_counter() - t0
+            print(f"serial again (the machine is shared): {t_serial2:7.2f} s; running cluster "
+                  f"against the mean of both serial runs: "
+                  f"{(t_serial + t_serial2) / 2 / t_warm:.2f}×")
             with Client(addr) as client:
                 client.gather(client.map(_noop, range(20), pure=False))
                 t0 = time.perf_counter()

@@ -6,12 +6,12 @@ prints exactly one JSON object and nothing else). So a batch row holds exactly w
 ``imucal <command> FILE --json`` prints — same options, same library call, same numbers — and
 the command stays the only place its options and its JSON are defined.
 
-Every task runs with one BLAS/OpenMP thread (threadpoolctl): one task per core is the batch's
-parallelism, more BLAS threads per task only oversubscribe the cores (≈ 50 % slower with two
-workers on two cores), and a fixed thread count fixes BLAS's summation order, so a row has the
-same digits serially, on local workers and on any cluster — those of the single-file command
-run with one BLAS thread (``OPENBLAS_NUM_THREADS=1``; with more threads a fit's last digits,
-≈ 1e-12 relative, can differ).
+Every task runs with one BLAS/OpenMP thread (threadpoolctl) and one numba thread: one task per
+core is the batch's parallelism, more threads per task only oversubscribe the cores (≈ 50 %
+slower with two workers on two cores), and a fixed thread count fixes BLAS's summation order, so
+a row has the same digits serially, on local workers and on any cluster — those of the
+single-file command run with one BLAS thread (``OPENBLAS_NUM_THREADS=1``; with more threads a
+fit's last digits, ≈ 1e-12 relative, can differ).
 
 A bad file is not an exception of the task: it becomes a row with ``ok: false`` and the one-line
 message the command would have printed (the same wording as the error boundary, imucal/cli.py).
@@ -128,7 +128,8 @@ def run_file(command: str, path: str, options: dict[str, Any],
         from threadpoolctl import threadpool_limits
 
         with warnings.catch_warnings(record=True) as caught, threadpool_limits(limits=1), \
-                contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                _one_numba_thread(), contextlib.redirect_stdout(out), \
+                contextlib.redirect_stderr(err):
             warnings.simplefilter("always")
             fn(Path(path), **kwargs)
         notes = _stderr_lines(err.getvalue()) + [
@@ -155,6 +156,22 @@ def run_file(command: str, path: str, options: dict[str, Any],
 def command_json(row: dict[str, Any]) -> dict[str, Any]:
     """What ``imucal <command> FILE --json`` printed, from a batch row."""
     return {k: v for k, v in row.items() if k not in ROW_KEYS}
+
+
+@contextlib.contextmanager
+def _one_numba_thread():
+    """numba's parallel kernels (the Allan sums) on one thread, like BLAS: one task per core."""
+    try:
+        import numba
+    except ImportError:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 def _is_user_warning(category: type[Warning]) -> bool:
