@@ -66,6 +66,8 @@ def main() -> None:
     cases = {
         "imucal": [py, "-m", "imucal", "export", str(src), "-o", str(WORK / "ours.csv")],
         "pyarrow": [py, "-c", PEER, str(src), str(WORK / "peer.csv")],
+        "load only": [py, "-c", "import sys; from pathlib import Path; from imucal.commands."
+                      "common import load_input; load_input(Path(sys.argv[1]))", str(src)],
         "bare": [py, "-c", "import numpy"],
     }
     res: dict[str, list[tuple[float, int]]] = {k: [] for k in cases}
@@ -75,12 +77,16 @@ def main() -> None:
                 (WORK / "ours.csv").unlink(missing_ok=True)  # export refuses to overwrite
             res[k].append(run(cmd))
     n = sum(1 for _ in open(WORK / "ours.csv", "rb")) - 1
-    decoded = 64 * n
+    from imucal.session.reader import read_session
+
+    truth = read_session(src).truth is not None  # a simulated session decodes its truth too
+    decoded = (64 + (56 if truth else 0)) * n
     bare_t = min(w for w, _ in res["bare"])
     bare_m = min(m for _, m in res["bare"])
-    print(f"{n} samples, {decoded / 1e6:.0f} MB decoded; best of {a.repeat}, interleaved "
+    print(f"{n} samples, {decoded / 1e6:.0f} MB decoded"
+          f"{' incl. truth' if truth else ''}; best of {a.repeat}, interleaved "
           "(absolute times on a loaded machine are indicative only)")
-    for k in ("imucal", "pyarrow"):
+    for k in ("imucal", "pyarrow", "load only"):
         w = min(x for x, _ in res[k])
         m = max(x for _, x in res[k])
         print(f"  {k:8s} {w:6.2f} s   peak {m / 1e6:7.0f} MB = {(m - bare_m) / decoded:.2f}× "
@@ -91,7 +97,11 @@ def main() -> None:
     print(f"  time ratio imucal/pyarrow: best {ours / peer:.2f}, per pair "
           + ", ".join(f"{r:.2f}" for r in pairs) + "  (target ≤ 1.3)")
     mem = (max(x for _, x in res["imucal"]) - bare_m) / decoded
-    print(f"  memory imucal/decoded: {mem:.2f}  (target ≤ 1.5)")
+    load_m = max(x for _, x in res["load only"])
+    print(f"  memory imucal/decoded: {mem:.2f}  (target ≤ 1.5); imucal's peak / pyarrow's "
+          f"{max(x for _, x in res['imucal']) / max(x for _, x in res['pyarrow']):.2f}, "
+          f"the writer's own addition above the load "
+          f"{(max(x for _, x in res['imucal']) - load_m) / decoded:.2f}× decoded")
     print(f"  size ours {(WORK / 'ours.csv').stat().st_size / 1e6:.0f} MB, "
           f"pyarrow {(WORK / 'peer.csv').stat().st_size / 1e6:.0f} MB")
 

@@ -49,8 +49,10 @@ def time_series(t, accel, gyro, spans=None, gaps=None) -> str:
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.2), sharex=True)
     for ax, y, unit, name in ((axes[0], accel, "m/s²", "accelerometer"),
-                              (axes[1], np.degrees(gyro), "deg/s", "gyroscope")):
+                              (axes[1], gyro, "deg/s", "gyroscope")):
         tt, lo, hi, mean = envelope(t, y)
+        if y is gyro:  # to deg/s after bucketing: no N-sample copy of the gyro (issue 19 item 5)
+            lo, hi, mean = np.degrees(lo), np.degrees(hi), np.degrees(mean)
         for c in range(3):
             ax.fill_between(tt, lo[:, c], hi[:, c], color=COLORS[c], alpha=0.25, lw=0)
             ax.plot(tt, mean[:, c], color=COLORS[c], lw=0.8, label="xyz"[c])
