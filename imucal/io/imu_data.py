@@ -119,8 +119,13 @@ def from_session(session: Session, name: str = "") -> ImuData:
     if not tb.fitted and session.samples > 1:
         notes.append("device timestamps are irregular; using them as they are")
     truth_q = truth_omega = None
-    if session.truth is not None and session.samples:
-        tc = _unwrap_like(session.truth.counter, counter)
+    tc = _unwrap_like(session.truth.counter, counter) \
+        if session.truth is not None and session.samples else None
+    if tc is not None and len(tc) == len(counter) and np.array_equal(tc, counter):
+        # truth for every sample, in order: the session's own arrays, not a copy (item 5)
+        truth_q = session.truth.q.astype(np.float64, copy=False)
+        truth_omega = session.truth.omega.astype(np.float64, copy=False)
+    elif tc is not None:
         pos = np.searchsorted(tc, counter)
         pos = np.clip(pos, 0, len(tc) - 1)
         ok = tc[pos] == counter
