@@ -86,8 +86,9 @@ def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path, content, name, need
 
 def test_usage_errors(tmp_path):
     assert_one_line_error(run_cli("info", tmp_path / "missing.mcap", check=False), "no such file")
+    # the scenario is a choice Typer knows: the error names the bad value and the choices
     assert_one_line_error(run_cli("simulate", "orbit", "-o", tmp_path / "x.mcap", check=False),
-                          "unknown scenario")
+                          "'orbit' is not one of", "multi-position")
     assert_one_line_error(run_cli("simulate", "static", "-o", tmp_path / "x.mcap", "--rate", "5000",
                                   check=False), "rate")
     proc = run_cli("export", tmp_path / "missing.mcap", check=False)  # no -o: Click's usage error

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import signal
 import sys
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -14,20 +15,39 @@ from rich.markup import escape
 from imucal.commands import _live
 from imucal.commands.common import RosImuFlag, console, warn
 from imucal.errors import ImucalError
+from imucal.sim.scenarios import Scenario
+
+
+class Source(str, Enum):
+    SERIAL = "serial"
+    I2C = "i2c"
+    SIM = "sim"
+
+
+class SerialFormat(str, Enum):
+    BINARY = "binary"
+    TEXT = "text"
+
+
+class Guided(str, Enum):
+    SIX_POSITION = "six-position"
+    MULTI_POSITION = "multi-position"
+    WARM_UP = "warm-up"
 
 
 def capture_cmd(
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write.",
                                          show_default=False)],
-    source: Annotated[str, typer.Option(help="serial (an Arduino over USB), i2c (Linux "
-                                        "/dev/i2c-N) or sim (the simulator, in real time).")]
-    = "serial",
+    source: Annotated[Source, typer.Option(help="serial (an Arduino over USB), i2c (Linux "
+                                           "/dev/i2c-N) or sim (the simulator, in real time).")]
+    = Source.SERIAL,
     port: Annotated[str | None, typer.Option(help="Serial device, e.g. /dev/ttyUSB0.",
                                              show_default=False)] = None,
     baud: Annotated[int, typer.Option(help="Serial baud rate (1000000 for 1 kHz).")] = 1_000_000,
-    fmt: Annotated[str, typer.Option("--format", help="binary (the imucal firmware) or text "
-                                     "(lines of ax ay az gx gy gz [temp] from any sketch).")]
-    = "binary",
+    fmt: Annotated[SerialFormat, typer.Option("--format", help="binary (the imucal firmware) or "
+                                              "text (lines of ax ay az gx gy gz [temp] from any "
+                                              "sketch).")]
+    = SerialFormat.BINARY,
     rate: Annotated[float, typer.Option(help="Sample rate, Hz.")] = 100.0,
     accel_range: Annotated[int, typer.Option(help="±g: 2, 4, 8, 16.")] = 2,
     gyro_range: Annotated[int, typer.Option(help="±deg/s: 250, 500, 1000, 2000.")] = 250,
@@ -37,7 +57,7 @@ def capture_cmd(
     bus: Annotated[int, typer.Option(help="I2C bus number (i2c source).")] = 1,
     address: Annotated[str, typer.Option(help="I2C address of the MPU-6050 (AD0 low: 0x68, "
                                          "high: 0x69).")] = "0x68",
-    guided: Annotated[str | None, typer.Option(
+    guided: Annotated[Guided | None, typer.Option(
         help="six-position or multi-position: guide a calibration capture pose by pose; "
         "warm-up: a still capture for `imucal tempcal` that shows the temperature, its rise "
         "rate and the span gathered, and stops at --target-span or when the temperature "
@@ -47,7 +67,8 @@ def capture_cmd(
     = 30.0,
     poses: Annotated[int, typer.Option(help="Poses for --guided multi-position.")] = 26,
     samples_per_pose: Annotated[int, typer.Option(help="Samples per guided pose.")] = 4000,
-    scenario: Annotated[str, typer.Option(help="sim source: the simulated scenario.")] = "static",
+    scenario: Annotated[Scenario, typer.Option(help="sim source: the simulated scenario.")] \
+    = Scenario.STATIC,
     speed: Annotated[float, typer.Option(help="sim source: × real time.")] = 1.0,
     ros_imu: RosImuFlag = False,
     live: Annotated[bool, typer.Option("--live", help="Serve a live Foxglove view while "
@@ -74,8 +95,10 @@ def capture_cmd(
         raise ImucalError(f"--gyro-range must be one of {mpu6050.GYRO_RANGES}")
     if dlpf not in mpu6050.DLPF_TABLE:
         raise ImucalError("--dlpf must be 0..6")
-    if guided not in (None, "six-position", "multi-position", "warm-up"):
-        raise ImucalError("--guided must be six-position, multi-position or warm-up")
+    # the choices as plain names from here on (Typer has checked them)
+    source_name, fmt_name = Source(source).value, SerialFormat(fmt).value
+    guided_name = None if guided is None else Guided(guided).value
+    scenario_name = Scenario(scenario).value
     if not target_span > 0:
         raise ImucalError("--target-span must be positive (°C)")
     try:
@@ -100,21 +123,21 @@ def capture_cmd(
             raise ImucalError(f"{target} exists (an interrupted --force capture?); repair or "
                               "remove it first")
 
-    if source == "serial":
+    if source_name == "serial":
         if port is None:
             raise ImucalError("--source serial needs --port (e.g. /dev/ttyUSB0 or /dev/ttyACM0)")
-        if fmt == "binary":
+        if fmt_name == "binary":
             src = SerialBinarySource(port, baud, accel_range, gyro_range, dlpf, rate, addr)
-        elif fmt == "text":
+        elif fmt_name == "text":
             src = SerialTextSource(port, baud, accel_range, gyro_range, rate)
         else:
             raise ImucalError("--format must be binary or text")
-    elif source == "i2c":
+    elif source_name == "i2c":
         src = I2CSource(bus, addr, accel_range, gyro_range, dlpf, rate)
-    elif source == "sim":
+    elif source_name == "sim":
         from imucal.sim.simulator import SimSettings
 
-        src = SimSource(SimSettings(scenario=scenario, rate_hz=rate, accel_range_g=accel_range,
+        src = SimSource(SimSettings(scenario=scenario_name, rate_hz=rate, accel_range_g=accel_range,
                                     gyro_range_dps=gyro_range, dlpf_cfg=dlpf,
                                     duration_s=duration + 5 if duration else None), speed)
     else:
@@ -128,7 +151,7 @@ def capture_cmd(
     try:
         view = None if live_settings is None else _live.start(
             src.config, live_settings,
-            poses_planned=None if guided in (None, "warm-up") else 6 if guided == "six-position"
+            poses_planned=None if guided_name in (None, "warm-up") else 6 if guided_name == "six-position"
             else poses)
     except BaseException:
         src.close()
@@ -142,13 +165,13 @@ def capture_cmd(
 
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
-        if guided == "warm-up":
+        if guided_name == "warm-up":
             say(f"Leave the sensor still (start it cold); recording until the temperature has "
                 f"changed by {target_span:g} °C or stops changing.")
             stats = _warm_up_live(cap, src, target, target_span, duration,
                                   lambda: stopping["flag"], ros_imu, observer)
-        elif guided is not None:
-            stats = cap.guided(src, target, guided, poses, samples_per_pose, say=say,
+        elif guided_name is not None:
+            stats = cap.guided(src, target, guided_name, poses, samples_per_pose, say=say,
                                stop=lambda: stopping["flag"], ros_imu=ros_imu,
                                observer=observer)
         else:

@@ -15,6 +15,7 @@ from rich.markup import escape
 from imucal.io.imu_csv import DEFAULT_CSV_UNITS
 from imucal.io.imu_csv import AccelUnit as AccelUnitName
 from imucal.io.imu_csv import GyroUnit as GyroUnitName
+from imucal.session.compression import Compression
 
 if TYPE_CHECKING:
     from imucal.io.imu_data import ImuData
@@ -175,3 +176,7 @@ def load_reference(data: ImuData, reference: Path | None):
         return reference_on(data)
     t_ref, q_ref = read_reference_csv(reference)
     return reference_on(data, t_ref, q_ref)
+
+
+CompressionOption = Annotated[Compression, typer.Option(help="Chunk compression of the session "
+                                                        "file.")]

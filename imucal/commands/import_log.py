@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from imucal.commands.common import (
+    CompressionOption,
     ImuInstance,
     InputPath,
     JsonFlag,
@@ -18,6 +19,7 @@ from imucal.commands.common import (
     print_json,
 )
 from imucal.errors import ImucalError
+from imucal.session.compression import Compression
 
 
 def import_cmd(
@@ -27,8 +29,7 @@ def import_cmd(
     imu: ImuInstance = None,
     topic: LogTopic = None,
     ros_imu: RosImuFlag = False,
-    compression: Annotated[str, typer.Option(help="Chunk compression: lz4, zstd or none.")]
-    = "lz4",
+    compression: CompressionOption = Compression.LZ4,
     json_out: JsonFlag = False,
 ) -> None:
     """Write a flight log's IMU source as an imucal session, with where it came from.
@@ -41,8 +42,6 @@ def import_cmd(
     from imucal.io.output import atomic_output, check_outputs
     from imucal.logs.import_session import import_log
 
-    if compression not in ("lz4", "zstd", "none"):
-        raise ImucalError("--compression must be lz4, zstd or none")
     check_outputs({"-o": output}, [log])
     data = load_input(log, imu=imu, topic=topic)
     if data.log_info is None:
@@ -50,7 +49,7 @@ def import_cmd(
                           "CSVs are read directly by every command")
     with atomic_output(output) as tmp:
         res = import_log(data, tmp, ros_imu=ros_imu,
-                         compression="" if compression == "none" else compression,
+                         compression=Compression(compression).mcap_name,
                          source_file=log.name)
     obj = {"output": str(output), "samples": res.samples, "source": res.source,
            "accel_range_g": res.accel_range_g, "gyro_range_dps": res.gyro_range_dps,

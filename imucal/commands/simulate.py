@@ -9,12 +9,13 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from imucal.commands.common import RosImuFlag, console
-from imucal.errors import ImucalError
+from imucal.commands.common import CompressionOption, RosImuFlag, console
+from imucal.session.compression import Compression
+from imucal.sim.scenarios import Scenario
 
 
 def simulate_cmd(
-    scenario: Annotated[str, typer.Argument(
+    scenario: Annotated[Scenario, typer.Argument(
         help="static (a long still recording for drift/Allan), six-position (axis up/down "
         "poses), multi-position (N poses of random orientation with hand moves between them), "
         "flight (smooth ±60° roll/pitch manoeuvres with linear acceleration and motor "
@@ -61,8 +62,7 @@ def simulate_cmd(
     scale_tempco: Annotated[float, typer.Option(
         help="warm-up: half-width of the scale factors' temperature coefficient, ppm/°C.")]
     = 0.0,
-    compression: Annotated[str, typer.Option(help="Chunk compression: lz4, zstd or none.")]
-    = "lz4",
+    compression: CompressionOption = Compression.LZ4,
     ros_imu: RosImuFlag = False,
 ) -> None:
     """Simulate an MPU-6050 recording, with its ground truth, into a session file.
@@ -73,10 +73,10 @@ def simulate_cmd(
     and evaluation."""
     from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
-    if compression not in ("lz4", "zstd", "none"):
-        raise ImucalError("--compression must be lz4, zstd or none")
+    scenario_name = Scenario(scenario).value
+
     settings = SimSettings(
-        scenario=scenario, seed=seed, rate_hz=rate, duration_s=duration, poses=poses,
+        scenario=scenario_name, seed=seed, rate_hz=rate, duration_s=duration, poses=poses,
         samples_per_pose=samples_per_pose, dlpf_cfg=dlpf, accel_range_g=accel_range,
         gyro_range_dps=gyro_range, latitude_deg=latitude, gaps=gaps, errors=not ideal,
         vibration_g=vibration_g, motor_hz=motor_hz,
@@ -90,13 +90,13 @@ def simulate_cmd(
     with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
                   TimeRemainingColumn(), console=console, transient=True,
                   disable=sim.n_out < 200_000) as progress:
-        task = progress.add_task(scenario, total=sim.n_out)
+        task = progress.add_task(scenario_name, total=sim.n_out)
         with atomic_output(output) as tmp:
-            n = sim.write(tmp, compression="" if compression == "none" else compression,
+            n = sim.write(tmp, compression=Compression(compression).mcap_name,
                           progress=lambda k: progress.update(task, completed=k), ros_imu=ros_imu)
     cfg = sim.config
     console.print(
-        f"[green]wrote[/] {escape(str(output))}: {scenario}, {n} samples, "
+        f"[green]wrote[/] {escape(str(output))}: {scenario_name}, {n} samples, "
         f"{n / sim.true_rate:.1f} s at {cfg.rate_hz:g} Hz (±{cfg.accel_range_g} g, "
         f"±{cfg.gyro_range_dps} deg/s, DLPF {cfg.dlpf_cfg}), "
         f"{len(sim.pose_annotations())} pose annotation(s), ground truth included"

@@ -26,6 +26,7 @@ from imucal.algo import quaternion as quat
 from imucal.errors import ImucalError
 from imucal.session.model import Pose, SensorConfig
 from imucal.sim import trajectory as tj
+from imucal.sim.scenarios import SCENARIOS
 from imucal.sim.sensor_model import (
     DATASHEET_TOLERANCES,
     DEFAULT_NOISE,
@@ -35,8 +36,6 @@ from imucal.sim.sensor_model import (
     white_sigma,
 )
 
-SCENARIOS = ("static", "six-position", "multi-position", "flight", "drone", "preflight",
-             "warm-up", "hand-held")
 INTERNAL_RATE_HZ = 1000.0
 BLOCK = 8192
 """Internal samples generated per block (fixed, so results do not depend on how they are read)."""
