@@ -87,7 +87,13 @@ def capture_cmd(
     a valid file. Dropped samples are counted from the device's sample counter."""
     from imucal import mpu6050
     from imucal.device import capture as cap
-    from imucal.device.sources import I2CSource, SerialBinarySource, SerialTextSource, SimSource
+    from imucal.device.sources import (
+        AnySource,
+        I2CSource,
+        SerialBinarySource,
+        SerialTextSource,
+        SimSource,
+    )
 
     if accel_range not in mpu6050.ACCEL_RANGES:
         raise ImucalError(f"--accel-range must be one of {mpu6050.ACCEL_RANGES}")
@@ -123,6 +129,7 @@ def capture_cmd(
             raise ImucalError(f"{target} exists (an interrupted --force capture?); repair or "
                               "remove it first")
 
+    src: AnySource
     if source_name == "serial":
         if port is None:
             raise ImucalError("--source serial needs --port (e.g. /dev/ttyUSB0 or /dev/ttyACM0)")

@@ -486,3 +486,7 @@ def _iso_now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
+
+
+AnySource = SerialBinarySource | SerialTextSource | I2CSource | SimSource
+"""Any of the capture's sample sources (each has open(), read() -> Chunk and close())."""

@@ -108,8 +108,9 @@ def from_session(session: Session, name: str = "") -> ImuData:
     temp = raw[:, 3].astype(np.float64)  # in place: no second N-sample temporary
     temp /= mpu6050.TEMP_SENSITIVITY
     temp += mpu6050.TEMP_OFFSET_C  # = mpu6050.temperature_c, the same operations
+    temp_c: np.ndarray | None = temp
     if session.metadata.get("imucal.import", {}).get("temperature") == "none":
-        temp = None  # imported from a log without temperature (imucal/logs/import_session.py)
+        temp_c = None  # imported from a log without temperature (imucal/logs/import_session.py)
     saturated = np.empty((len(raw), 6), bool)  # column by column: bool temporaries only
     for j, k in enumerate((0, 1, 2, 4, 5, 6)):
         np.equal(raw[:, k], 32767, out=saturated[:, j])
@@ -118,26 +119,29 @@ def from_session(session: Session, name: str = "") -> ImuData:
     notes = []
     if not tb.fitted and session.samples > 1:
         notes.append("device timestamps are irregular; using them as they are")
-    truth_q = truth_omega = None
-    tc = _unwrap_like(session.truth.counter, counter) \
-        if session.truth is not None and session.samples else None
-    if tc is not None and len(tc) == len(counter) and np.array_equal(tc, counter):
+    truth = session.truth
+    truth_q: np.ndarray | None = None
+    truth_omega: np.ndarray | None = None
+    tc = _unwrap_like(truth.counter, counter) \
+        if truth is not None and session.samples else None
+    if truth is not None and tc is not None and len(tc) == len(counter) \
+            and np.array_equal(tc, counter):
         # truth for every sample, in order: the session's own arrays, not a copy (item 5)
-        truth_q = session.truth.q.astype(np.float64, copy=False)
-        truth_omega = session.truth.omega.astype(np.float64, copy=False)
-    elif tc is not None:
+        truth_q = truth.q.astype(np.float64, copy=False)
+        truth_omega = truth.omega.astype(np.float64, copy=False)
+    elif truth is not None and tc is not None:
         pos = np.searchsorted(tc, counter)
         pos = np.clip(pos, 0, len(tc) - 1)
         ok = tc[pos] == counter
         del tc
         if ok.all():  # the usual case: gathered straight into the result, no temporaries
-            truth_q = np.take(session.truth.q, pos, axis=0)
-            truth_omega = np.take(session.truth.omega, pos, axis=0)
+            truth_q = np.take(truth.q, pos, axis=0)
+            truth_omega = np.take(truth.omega, pos, axis=0)
         else:
             truth_q = np.full((session.samples, 4), np.nan)
             truth_omega = np.full((session.samples, 3), np.nan)
-            truth_q[ok] = session.truth.q[pos[ok]]
-            truth_omega[ok] = session.truth.omega[pos[ok]]
+            truth_q[ok] = truth.q[pos[ok]]
+            truth_omega[ok] = truth.omega[pos[ok]]
         del pos, ok
     poses = []
     for p in session.poses:
@@ -149,7 +153,7 @@ def from_session(session: Session, name: str = "") -> ImuData:
         t=tb.t,
         accel=accel,
         gyro=gyro,
-        temp=temp,
+        temp=temp_c,
         rate_hz=float(rate),
         source=cfg.source,
         name=name or (session.path.name if session.path else ""),
