@@ -39,6 +39,7 @@ from imucal.commands.common import (
     load_input,
     print_json,
     warn,
+    with_load_warnings,
 )
 from imucal.errors import ImucalError
 
@@ -152,7 +153,7 @@ def calibrate_cmd(
     for w in result.warnings:
         warn(w)
     if json_out:
-        print_json(obj)
+        print_json(with_load_warnings(obj, data))
         return
     _print_table(result, obj)
     if output is not None:

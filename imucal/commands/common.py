@@ -110,6 +110,8 @@ def load_input_and_session(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: 
     if data.log_info is not None:
         for note in data.log_info["warnings"]:
             warn(f"{path.name}: {note}")
+    for note in data.load_warnings:  # a damaged session: truncated, chunks skipped (already
+        warn(note)                   # prefixed with the file's name)
     if calibration is not None:
         from imucal.io.calibration_file import (
             apply_calibration,
@@ -123,6 +125,14 @@ def load_input_and_session(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: 
             warn(w)
         return apply_calibration(data, cal), session
     return data, session
+
+
+def with_load_warnings(obj: dict, data: ImuData) -> dict:
+    """``obj`` with the loader's damage warnings (a truncated or damaged session) first in its
+    "warnings" list: what stderr said, for --json readers too."""
+    if not data.load_warnings:
+        return obj
+    return {**obj, "warnings": [*data.load_warnings, *obj.get("warnings", [])]}
 
 
 def print_json(obj) -> None:

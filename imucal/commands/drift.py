@@ -30,6 +30,7 @@ from imucal.commands.common import (
     load_input,
     print_json,
     warn,
+    with_load_warnings,
 )
 from imucal.mpu6050 import G0
 
@@ -84,7 +85,7 @@ def drift_cmd(
         with atomic_output(kalibr) as tmp:
             write_kalibr_yaml(tmp, result.kalibr(), topic=data.ros_topic, note=note)
     if json_out:
-        print_json(obj)
+        print_json(with_load_warnings(obj, data))
         return
     _print(result)
     if kalibr is not None:

@@ -57,6 +57,9 @@ class ImuData:
     the samples, converted to sensor → ENU (docs/conventions.md §2); ``--reference log``."""
     log_info: dict | None = None
     """What a flight log / bag held and which source was read (imucal.logs.common.LogInfo)."""
+    load_warnings: list[str] = field(default_factory=list)
+    """Damage the loader found in a session file (truncation, skipped chunks, how many samples
+    were recovered), one line each: commands print them once on stderr and in --json."""
 
     @property
     def n(self) -> int:

@@ -57,7 +57,9 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
             warnings.simplefilter("always")
             session = read_session(path)
         data = from_session(session)
-        data.notes.extend(str(w.message) for w in caught)
+        found = [str(w.message) for w in caught]
+        data.notes.extend(found)
+        data.load_warnings.extend(found)
         if session.samples == 0:
             raise ImucalError(f"{path.name}: the session holds no samples")
         return _enough(data, path), session

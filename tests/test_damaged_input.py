@@ -1,0 +1,49 @@
+"""Regressions for damaged input and output paths: every analysis command names the damage once
+on stderr (and in --json "warnings"); errors are one line; nothing is replaced unasked."""
+
+from __future__ import annotations
+
+import json
+
+from conftest import ROOT, run_cli
+
+SAMPLES = ROOT / "sample_logs"
+
+
+def _truncated(tmp_path):
+    path = tmp_path / "b3.mcap"
+    path.write_bytes((SAMPLES / "multi_position.mcap").read_bytes()[:500_000])
+    return path
+
+
+def _crc_damaged(tmp_path):
+    raw = bytearray((SAMPLES / "flight.mcap").read_bytes())
+    raw[314647] ^= 0x10  # inside a chunk: it fails its CRC
+    path = tmp_path / "flip.mcap"
+    path.write_bytes(bytes(raw))
+    return path
+
+
+def _damage_lines(stderr: str) -> list[str]:
+    return [ln for ln in stderr.splitlines() if "imucal repair" in ln]
+
+
+def test_truncated_session_warned_by_calibrate(tmp_path):
+    path = _truncated(tmp_path)
+    proc = run_cli("calibrate", path, "--json")
+    lines = _damage_lines(proc.stderr)
+    assert len(lines) == 1 and "cut short" in lines[0] and "recovered" in lines[0], proc.stderr
+    warnings = json.loads(proc.stdout)["warnings"]
+    assert any("cut short" in w and "imucal repair" in w for w in warnings), warnings
+
+
+def test_crc_damaged_session_warned_by_every_analysis_command(tmp_path):
+    path = _crc_damaged(tmp_path)
+    for args in (("fuse", path, "--json"), ("export", path, "-o", tmp_path / "x.csv"),
+                 ("drift", path, "--json"), ("report", path, "-o", tmp_path / "r.html")):
+        proc = run_cli(*args)
+        lines = _damage_lines(proc.stderr)
+        assert len(lines) == 1, (args, proc.stderr)
+        assert "damaged" in lines[0] and "recovered" in lines[0], lines[0]
+    drift = run_cli("drift", path, "--json")
+    assert any("damaged" in w for w in json.loads(drift.stdout)["warnings"])
