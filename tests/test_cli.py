@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, run_cli
+from conftest import ROOT, assert_one_line_error, run_cli
 
 from imucal import __version__
 from imucal.io.load import load_imu
@@ -132,3 +132,35 @@ def test_help_reads_as_a_person_sees_it():
     for info in app.registered_commands:
         for paragraph in (info.help or "").split("\n\n"):
             assert "\n" not in paragraph, (info.name, paragraph)
+
+
+def test_info_on_a_session_with_no_samples_agrees_with_json(tmp_path):
+    """A session cut short before its first sample: the same report (samples 0) in both forms,
+    not an internal error in one and exit 0 in the other."""
+    cut = tmp_path / "x.mcap"
+    cut.write_bytes((ROOT / "sample_logs" / "flight.mcap").read_bytes()[:5000])
+    proc = run_cli("info", cut, check=False)
+    assert proc.returncode == 0 and "internal error" not in proc.stderr, proc.stderr
+    assert "0 samples in 0 gap(s)" in proc.stdout
+    info = json.loads(run_cli("info", cut, "--json").stdout)
+    assert info["samples"] == 0 and info["gap_count"] == 0 and info["truncated"]
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--time-constant", "inf"], "--time-constant must be a finite time"),
+    (["--time-constant", "1e300"], "--time-constant must be a finite time"),
+    (["--method", "compensation", "--time-constant", "nan"], "--time-constant"),
+    (["--method", "quaternion", "--tau", "inf"], "--tau must be a finite time"),
+    (["--gain", "0.9", "--time-constant", "0.4"], "give --gain or --time-constant, not both"),
+])
+def test_fuse_refuses_hostile_time_constants_and_both_gain_forms(args, needle):
+    proc = run_cli("fuse", ROOT / "sample_logs" / "flight.mcap", *args, check=False)
+    assert_one_line_error(proc, needle)
+    assert proc.returncode == 2 and "internal error" not in proc.stderr
+
+
+def test_fuse_time_constant_alone_sets_the_gain():
+    out = json.loads(run_cli("fuse", ROOT / "sample_logs" / "flight.mcap", "--time-constant",
+                             "0.4", "--json").stdout)
+    rate = out["rate_hz"]
+    assert out["parameters"]["effective_gain"] == pytest.approx(0.4 / (0.4 + 1 / rate))

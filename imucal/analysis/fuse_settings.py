@@ -5,6 +5,7 @@ Kept free of the numerical imports so that the command line can list the choices
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 from enum import Enum
 from typing import Any, ClassVar
@@ -45,6 +46,18 @@ class Form(str, Enum):
 
     VECTOR = "vector"
     EULER = "euler"
+
+
+MAX_TIME_CONSTANT_S = 1e6
+"""The largest time constant (T, τ) accepted, s: beyond it the filter is the gyro alone."""
+
+
+def check_time_constant(value: float, option: str) -> None:
+    """Refuse a time constant that is not finite, positive and at most
+    :data:`MAX_TIME_CONSTANT_S` (``option``: its command-line name, for the message)."""
+    if not (math.isfinite(value) and 0.0 < value <= MAX_TIME_CONSTANT_S):
+        raise ImucalError(f"{option} must be a finite time in seconds within 0 < T ≤ "
+                          f"{MAX_TIME_CONSTANT_S:g} (got {value:g})")
 
 
 METHODS = tuple(m.value for m in FuseMethod)
@@ -91,8 +104,8 @@ class ComplementaryFuse:
     def __post_init__(self) -> None:
         if not 0.0 <= self.gain <= 1.0:
             raise ImucalError("--gain must be within 0..1 (0: accelerometer only, 1: gyro only)")
-        if self.time_constant_s is not None and not self.time_constant_s > 0:
-            raise ImucalError("--time-constant must be positive (seconds)")
+        if self.time_constant_s is not None:
+            check_time_constant(self.time_constant_s, "--time-constant")
 
     def gain_at(self, rate_hz: float) -> float:
         """K at ``rate_hz``: from the time constant when one is given."""
@@ -124,8 +137,7 @@ class CompensationFuse:
     def __post_init__(self) -> None:
         if self.order not in (1, 3):
             raise ImucalError("--order must be 1 or 3")
-        if not self.time_constant_s > 0:
-            raise ImucalError("--time-constant must be positive (seconds)")
+        check_time_constant(self.time_constant_s, "--time-constant")
         if self.form not in FORMS:
             raise ImucalError("--form must be vector or euler")
 
@@ -139,8 +151,7 @@ class QuaternionFuse:
     """Accelerometer low-pass time constant, s."""
 
     def __post_init__(self) -> None:
-        if not self.tau_s > 0:
-            raise ImucalError("--tau must be positive (seconds)")
+        check_time_constant(self.tau_s, "--tau")
 
 
 @dataclass(frozen=True)
@@ -163,8 +174,7 @@ class SmootherFuse:
     """Accelerometer low-pass time constant, s."""
 
     def __post_init__(self) -> None:
-        if not self.tau_s > 0:
-            raise ImucalError("--tau must be positive (seconds)")
+        check_time_constant(self.tau_s, "--tau")
 
 
 FuseSettings = (AccelFuse | GyroFuse | ComplementaryFuse | CompensationFuse | QuaternionFuse
@@ -187,9 +197,14 @@ def fuse_settings(method: str, **parameters: Any) -> FuseSettings:
     are ignored, so one set of command-line options serves every method)."""
     if method not in METHOD_DEFAULTS:
         raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
+    if (method == "complementary" and parameters.get("gain") is not None
+            and parameters.get("time_constant_s") is not None):
+        raise ImucalError("give --gain or --time-constant, not both (the time constant sets "
+                          "the gain K = T/(T + dt))")
     base = METHOD_DEFAULTS[method]
     names = {f.name for f in fields(base)} - {"offline"}
-    return replace(base, **{k: v for k, v in parameters.items() if k in names})
+    return replace(base, **{k: v for k, v in parameters.items()
+                            if k in names and v is not None})
 
 
 

@@ -41,8 +41,11 @@ def describe(path: str | Path, units: CsvUnits | None = None,
             session = read_session(path)
         if session.samples == 0:
             info = _session_info(path, session)
-            info.update(samples=0, duration_s=0.0, rate_hz=None, dropped=0,
-                        source=session.config.source, gaps=[])
+            # the same keys as a session with samples (docs/conventions.md §3), all empty
+            info.update(samples=0, duration_s=0.0, rate_hz=None,
+                        nominal_rate_hz=session.config.rate_hz, dropped=0, gap_count=0,
+                        gaps=[], source=session.config.source, temperature_c=None,
+                        saturated_samples=0)
             return info
         return describe_session(path, from_session(session), session)
     else:

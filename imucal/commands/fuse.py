@@ -48,8 +48,9 @@ Reference = Annotated[Path | None, typer.Option(
 def fuse_cmd(
     session: InputPath,
     method: Method = FuseMethod(DEFAULT_FUSE.method),
-    gain: Annotated[float, typer.Option(help="complementary: K in angle = K·(angle + ω·dt) + "
-                                        "(1 − K)·angle_acc.")] = 0.95,
+    gain: Annotated[float | None, typer.Option(
+        help="complementary: K in angle = K·(angle + ω·dt) + (1 − K)·angle_acc (default 0.95).",
+        show_default=False)] = None,
     order: Annotated[int, typer.Option(help="compensation: order of F(p), 1 or 3.")] = 3,
     time_constant: Annotated[float | None, typer.Option(
         help="compensation: T of F(p), s (default 5). complementary: T instead of --gain, "
@@ -105,7 +106,8 @@ def fuse_cmd(
         "samples": data.n,
         "duration_s": data.duration_s,
         "rate_hz": data.rate_hz,
-        "parameters": {"gain": gain, "order": order, "time_constant": time_constant,
+        "parameters": {"gain": gain if gain is not None else DEFAULT_FUSE.gain, "order": order,
+                       "time_constant": time_constant,
                        "effective_gain": settings.gain_at(data.rate_hz)
                        if isinstance(settings, ComplementaryFuse) else None,
                        "form": form.value, "tau": tau, "kinematics": kinematics.value},
