@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from conftest import ROOT, run_cli
+from conftest import ROOT, assert_one_line_error, run_cli
 
 SAMPLES = ROOT / "sample_logs"
 
@@ -47,3 +47,28 @@ def test_crc_damaged_session_warned_by_every_analysis_command(tmp_path):
         assert "damaged" in lines[0] and "recovered" in lines[0], lines[0]
     drift = run_cli("drift", path, "--json")
     assert any("damaged" in w for w in json.loads(drift.stdout)["warnings"])
+
+
+FLIGHT = ROOT.parent / "shared" / "data" / "flight_logs"
+
+
+def test_import_refuses_an_existing_session_unless_force(tmp_path):
+    out = tmp_path / "small.mcap"
+    out.write_bytes(b"keep me")
+    assert_one_line_error(run_cli("import", FLIGHT / "test.BIN", "-o", out, check=False),
+                          "already exists", "--force")
+    assert out.read_bytes() == b"keep me"
+    run_cli("import", FLIGHT / "test.BIN", "-o", out, "--force")
+    assert out.read_bytes()[:8] != b"keep me" and out.stat().st_size > 1000
+
+
+def test_output_path_and_option_errors_come_before_load_warnings(tmp_path):
+    # test.BIN ends in a cut-short AHR2 record: loading it warns; the error must be alone
+    proc = run_cli("import", FLIGHT / "test.BIN", "-o", tmp_path / "nodir" / "x.mcap",
+                   check=False)
+    assert_one_line_error(proc, "nodir", "does not exist", "create it")
+    assert proc.returncode == 2
+    proc = run_cli("export", FLIGHT / "sample_log_small.ulg", "--frame", "bogus", "-o",
+                   tmp_path / "x.csv", check=False)
+    assert_one_line_error(proc, "--frame", "sensor or log")
+    assert proc.returncode == 2 and not (tmp_path / "x.csv").exists()

@@ -31,6 +31,9 @@ def import_cmd(
     ros_imu: RosImuFlag = False,
     compression: CompressionOption = Compression.LZ4,
     json_out: JsonFlag = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace an existing session at -o (the old file stays until the new "
+        "one is complete).")] = False,
 ) -> None:
     """Write a flight log's IMU source as an imucal session, with where it came from.
 
@@ -39,10 +42,17 @@ def import_cmd(
     (FRD logs converted as x, −y, −z), stored as counts at the finest MPU-6050 ranges that hold
     them (the largest rounding error is printed). --ros-imu adds the standard
     sensor_msgs/msg/Imu channel /imu/data for ROS tools."""
-    from imucal.io.output import atomic_output, check_outputs
+    from imucal.io.output import (
+        atomic_output,
+        check_output_folders,
+        check_outputs,
+        refuse_existing,
+    )
     from imucal.logs.import_session import import_log
 
     check_outputs({"-o": output}, [log])
+    check_output_folders({"-o": output})  # before the log is read: the error is the only line
+    refuse_existing("-o", output, force)
     data = load_input(log, imu=imu, topic=topic)
     if data.log_info is None:
         raise ImucalError(f"{log.name} is not a flight log (.ulg, .bin, ROS 2 bag): sessions and "

@@ -64,6 +64,28 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
                     "different names (nothing was written)")
 
 
+def check_output_folders(outputs: Mapping[str, str | Path | None]) -> None:
+    """Refuse, before any input is read, an output whose folder does not exist (``outputs``:
+    option name → path; ``None`` skipped): the error is then the only thing printed."""
+    for name, p in outputs.items():
+        if p is None or _is_special(Path(p)):
+            continue
+        parent = Path(p).parent
+        if not parent.is_dir():
+            what = "is not a folder" if parent.exists() else "does not exist"
+            raise ImucalError(f"{name} {p}: the folder {parent} {what}; create it first or "
+                              "choose another path (nothing was written)")
+
+
+def refuse_existing(name: str, path: str | Path, force: bool, what: str = "session") -> None:
+    """Refuse an existing output unless ``force`` (then :func:`atomic_output` replaces it only
+    when the new file is complete: the old one stays until then)."""
+    path = Path(path)
+    if path.exists() and not force and not _is_special(path):
+        raise ImucalError(f"{name} {path} already exists ({path.stat().st_size:,} bytes); choose "
+                          f"another name, or add --force to replace the {what}")
+
+
 def temporary_name(path: Path) -> Path:
     """A hidden, unique name beside ``path`` that keeps its suffix (writers that choose a
     format or compression by the suffix behave the same)."""
