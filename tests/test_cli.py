@@ -164,3 +164,43 @@ def test_fuse_time_constant_alone_sets_the_gain():
                              "0.4", "--json").stdout)
     rate = out["rate_hz"]
     assert out["parameters"]["effective_gain"] == pytest.approx(0.4 / (0.4 + 1 / rate))
+
+
+def test_preflight_refuses_bad_latitude_and_model(tmp_path):
+    ground = tmp_path / "ground.mcap"
+    run_cli("simulate", "preflight", "-o", ground, "--duration", "30")
+    out = tmp_path / "pf.json"
+    for args, needle in ((["--latitude", "nan"], "--latitude must be between -90 and 90"),
+                         (["--latitude", "100"], "--latitude must be between -90 and 90"),
+                         (["--model", "9"], "--model 9 is for --method multi")):
+        proc = run_cli("calibrate", ground, "--method", "preflight", *args, "-o", out,
+                       check=False)
+        assert_one_line_error(proc, needle)
+        assert proc.returncode == 2 and not out.exists()
+
+
+def test_calibration_writer_refuses_non_finite(tmp_path):
+    from imucal.errors import ImucalError
+    from imucal.io.calibration_file import write_calibration
+
+    path = tmp_path / "c.json"
+    with pytest.raises(ImucalError, match=r"accel\.bias\[1\]"):
+        write_calibration(path, {"accel": {"bias": [0.0, float("nan"), 0.0]}})
+    assert not path.exists()
+
+
+@pytest.mark.parametrize("model", ["3", "9"])
+def test_six_method_refuses_another_model(model):
+    proc = run_cli("calibrate", ROOT / "sample_logs" / "six_position.mcap", "--method", "six",
+                   "--model", model, check=False)
+    assert_one_line_error(proc, f"--model {model} is for --method multi")
+
+
+def test_model_6_on_exactly_six_axis_poses_uses_the_closed_form():
+    """Six axis up/down poses determine bias + scale exactly: --model 6 gives the same
+    accelerometer bias and scale as --model auto (the six-position closed form)."""
+    six = ROOT / "sample_logs" / "six_position.mcap"
+    auto = json.loads(run_cli("calibrate", six, "--json").stdout)
+    m6 = json.loads(run_cli("calibrate", six, "--model", "6", "--json").stdout)
+    assert np.allclose(m6["accel"]["bias"], auto["accel"]["bias"])
+    assert np.allclose(m6["accel"]["scale"], auto["accel"]["scale"])

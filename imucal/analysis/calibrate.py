@@ -343,7 +343,10 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
     have_six = len(six_means) == 6
     method = settings.method
     if method == "auto":
-        method = "six" if (have_six and len(ivs) == 6 and settings.model == "auto") else "multi"
+        # exactly the six axis poses also determine the 6-parameter model (bias + scale per
+        # axis: the closed form's diagonal), so --model 6 takes the closed form too
+        method = ("six" if (have_six and len(ivs) == 6 and settings.model in ("auto", "6"))
+                  else "multi")
     if method == "multi" and len(ivs) < 4:
         raise ImucalError(_too_few(len(ivs), six_means))
 

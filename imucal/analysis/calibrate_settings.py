@@ -60,6 +60,12 @@ class CalibrationExport(str, Enum):
     I2CDEVLIB = "i2cdevlib"
 
 
+def check_latitude(latitude_deg: float) -> None:
+    """Refuse a latitude that is not a finite number of degrees within −90..90."""
+    if not -90.0 <= latitude_deg <= 90.0:  # also refuses NaN
+        raise ImucalError(f"--latitude must be between -90 and 90 degrees (got {latitude_deg:g})")
+
+
 METHODS = tuple(m.value for m in CalibrationMethod if m is not CalibrationMethod.PREFLIGHT)
 """The methods of :func:`imucal.analysis.calibrate.calibrate`."""
 MODELS = tuple(m.value for m in AccelModel)
@@ -131,8 +137,12 @@ class CalibrationSettings:
         if self.gravity_mps2 is not None and not 9.7 < self.gravity_mps2 < 9.9:
             raise ImucalError(f"--gravity {self.gravity_mps2} is not a value of g on Earth "
                               "(9.78–9.84 m/s²); give it in m/s²")
-        if self.latitude_deg is not None and not -90 <= self.latitude_deg <= 90:
-            raise ImucalError("--latitude must be between -90 and 90 degrees")
+        if self.latitude_deg is not None:
+            check_latitude(self.latitude_deg)
+        if self.method == "six" and self.model not in ("auto", "6"):
+            raise ImucalError(f"--model {self.model} is for --method multi: the six-position "
+                              "closed form has its own model (give --method multi, or drop "
+                              "--model)")
         for name, flag in (("window_s", "--window"), ("init_s", "--init"),
                            ("min_still_s", "--min-still")):
             if not getattr(self, name) > 0:

@@ -21,6 +21,7 @@ from imucal.algo.attitude.preflight import (
     sensor_drift,
 )
 from imucal.algo.attitude.tilt import initial_attitude
+from imucal.analysis.calibrate_settings import check_latitude
 from imucal.errors import ImucalError
 from imucal.io.calibration_file import Calibration, to_json
 from imucal.io.imu_data import ImuData
@@ -80,6 +81,8 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
     """The gyro bias from a still (or idling) pre-flight session. ``data`` are the samples
     with ``base`` applied already (when given); the result's ``bias`` is base's gyro bias
     corrected by what the loop found."""
+    if latitude_deg is not None:
+        check_latitude(latitude_deg)
     if data.n < 3 or data.duration_s < MIN_SECONDS:
         raise ImucalError(f"preflight calibration needs at least {MIN_SECONDS:g} s of the system "
                           f"standing still; this session has {data.duration_s:.1f} s")

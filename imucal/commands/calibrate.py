@@ -123,6 +123,10 @@ def calibrate_cmd(
     if method is CalibrationMethod.PREFLIGHT:
         from imucal.commands.preflight import preflight_cmd
 
+        if model is not AccelModel.AUTO:
+            raise ImucalError(f"--model {model.value} is for --method multi: preflight "
+                              "calibrates the gyro bias only (drop --model)")
+
         preflight_cmd(session, output, calibration, latitude, json_out, accel_unit, gyro_unit,
                       accel_range, gyro_range, imu, topic)
         return

@@ -13,6 +13,7 @@ optional.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
@@ -367,7 +368,30 @@ def write_calibration(path: str | Path, cal: Calibration | dict[str, Any]) -> No
     """Write the calibration file: a :class:`Calibration`, or an object :func:`to_json` made
     (with keys a caller added, e.g. ``i2cdevlib``)."""
     obj = to_json(cal) if isinstance(cal, Calibration) else cal
-    Path(path).write_text(json.dumps(obj, indent=2) + "\n")
+    bad = _non_finite(obj)
+    if bad is not None:
+        # an invariant: no command may pass NaN/inf on as a calibration (the settings refuse
+        # the inputs that lead to it); never write a file that would corrupt every later use
+        raise ImucalError(f"refusing to write a calibration holding a non-finite number at "
+                          f"{bad}: the inputs gave no valid calibration (please report it)")
+    Path(path).write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+
+
+def _non_finite(obj: Any, where: str = "") -> str | None:
+    """The key path of the first NaN or infinity in a JSON-ready object, or None."""
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else (where or "the top level")
+    if isinstance(obj, dict):
+        items: Any = ((f"{where}.{k}" if where else str(k), v) for k, v in obj.items())
+    elif isinstance(obj, (list, tuple)):
+        items = ((f"{where}[{i}]", v) for i, v in enumerate(obj))
+    else:
+        return None
+    for w, v in items:
+        found = _non_finite(v, w)
+        if found is not None:
+            return found
+    return None
 
 
 def temperature_warning(data: ImuData, cal: Calibration) -> str | None:
