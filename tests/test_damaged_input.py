@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from conftest import ROOT, assert_one_line_error, run_cli
 
 SAMPLES = ROOT / "sample_logs"
@@ -72,3 +73,43 @@ def test_output_path_and_option_errors_come_before_load_warnings(tmp_path):
                    tmp_path / "x.csv", check=False)
     assert_one_line_error(proc, "--frame", "sensor or log")
     assert proc.returncode == 2 and not (tmp_path / "x.csv").exists()
+
+
+def _csv(tmp_path, name: str, header: str, rows: list[str]):
+    path = tmp_path / name
+    path.write_text(header + "\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def _rows(n: int) -> list[str]:
+    return [f"{i * 0.01:.2f},0.01,-0.02,9.81,0.001,0.002,-0.001" for i in range(n)]
+
+
+def test_csv_short_row_is_named_not_a_time_error(tmp_path):
+    from imucal.errors import ImucalError
+    from imucal.io.imu_csv import read_imu_csv
+
+    rows = _rows(1000)
+    rows.insert(800, "1,2,3")  # line 802: the header is line 1
+    path = _csv(tmp_path, "short.csv", "t,ax,ay,az,gx,gy,gz", rows)
+    with pytest.raises(ImucalError, match=r"line 802 has 3 field\(s\), expected 7"):
+        read_imu_csv(path)
+    proc = run_cli("drift", path, check=False)
+    assert_one_line_error(proc, "line 802 has 3 field(s), expected 7")
+    # an empty value (all fields there) is still reported as the empty column it is
+    rows = _rows(1000)
+    rows[10] = "0.10,0.01,-0.02,9.81,0.001,0.002,"
+    with pytest.raises(ImucalError, match=r"line 12, column gz is empty"):
+        read_imu_csv(_csv(tmp_path, "empty.csv", "t,ax,ay,az,gx,gy,gz", rows))
+
+
+def test_csv_duplicate_column_in_any_case_is_refused(tmp_path):
+    from imucal.errors import ImucalError
+    from imucal.io.imu_csv import read_imu_csv
+
+    rows = [r + ",5.0" for r in _rows(100)]
+    for header in ("t,ax,ay,az,gx,gy,gz,AX", "t,ax,ay,az,gx,gy,gz,ax"):
+        with pytest.raises(ImucalError, match="column ax appears twice"):
+            read_imu_csv(_csv(tmp_path, "dup.csv", header, rows))
+    data = read_imu_csv(_csv(tmp_path, "ok.csv", "t,ax,ay,az,gx,gy,gz,note", rows))
+    assert data.accel[0, 0] == 0.01

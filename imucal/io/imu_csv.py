@@ -93,6 +93,12 @@ def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.Da
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ImucalError(f"{path}: not a readable CSV ({first})") from None
+    header = _raw_rows(path, 0)
+    names = [] if header is None else [f.strip().lower() for f in header[1]]
+    for i, name in enumerate(names):
+        if name and name in names[:i]:
+            raise ImucalError(f"{path.name}: column {name} appears twice in the header (names "
+                              "are read in any case); remove or rename one of them")
     cols = {str(c).strip().lower(): c for c in df.columns}
     missing = [c for c in required if c not in cols]
     if missing:
@@ -102,7 +108,40 @@ def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.Da
         )
     if len(df) == 0:
         raise ImucalError(f"{path.name}: the CSV has a header but no data rows")
+    _check_short_rows(df, cols, required, path)
     return df, cols
+
+
+def _raw_rows(path: Path, row: int) -> tuple[int, list[str]] | None:
+    """(line number, fields) of the ``row``-th non-blank, non-comment line (0: the header), as
+    pandas counts them; None past the end. Read only on the way to an error or for the header."""
+    with open(path, encoding="utf-8-sig", errors="replace") as f:
+        k = -1
+        for lineno, line in enumerate(f, start=1):
+            content = line.split("#", 1)[0]
+            if not content.strip():
+                continue
+            k += 1
+            if k == row:
+                return lineno, content.rstrip("\r\n").split(",")
+    return None
+
+
+def _check_short_rows(df: pd.DataFrame, cols: dict, required: tuple[str, ...],
+                      path: Path) -> None:
+    """A row with too few fields leaves the last columns empty: say so (rather than let the
+    empty values, or a time column that then jumps, be reported as something else). The fast
+    path is one vectorised NaN test; the file is re-read only when a row has an empty value."""
+    last = max(list(df.columns).index(cols[c]) for c in required)
+    empty = df.iloc[:, last].isna().to_numpy()
+    if not empty.any():
+        return
+    for i in np.flatnonzero(empty)[:1000]:
+        raw = _raw_rows(path, int(i) + 1)
+        if raw is not None and len(raw[1]) <= last:
+            raise ImucalError(f"{path.name}: line {raw[0]} has {len(raw[1])} field(s), expected "
+                              f"{len(df.columns)} (one per header column); fix or remove that "
+                              "row")
 
 
 def _numeric(df: pd.DataFrame, cols: dict, name: str, path: Path) -> np.ndarray:
