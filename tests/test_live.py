@@ -174,15 +174,16 @@ def test_live_attitude_in_chunks_equals_offline_quaternion_method(session, reque
 
 def test_live_attitude_kernel_equals_its_python_form(flight_1khz, monkeypatch):
     """The compiled kernel and the same code run by Python agree (house rule for kernels)."""
+    from imucal.algo.attitude import quaternion_filter as qf
     from imucal.io.load import load_imu
     from imucal.live import attitude as la_mod
 
     data = load_imu(flight_1khz)
     sizes = [7] * 400
     fast = feed(la_mod.LiveAttitude(data.rate_hz), data, sizes)
-    monkeypatch.setattr(la_mod, "_run", la_mod._run.py_func)
-    monkeypatch.setattr(la_mod, "_init_state", la_mod._init_state.py_func)
-    monkeypatch.setattr(la_mod.qf, "_inv3", la_mod.qf._inv3.py_func)
+    for name in ("_run", "_init_state", "temperature_variance_chunk"):
+        monkeypatch.setattr(la_mod, name, getattr(qf, name).py_func)
+    monkeypatch.setattr(qf, "_inv3", qf._inv3.py_func)
     slow = feed(la_mod.LiveAttitude(data.rate_hz), data, sizes)
     assert np.abs(fast - slow).max() < 1e-12
 

@@ -37,8 +37,10 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
      (its norm keeps coming back to g; it averages out in frame I).
 The attitude at sample k includes that sample's gyro and accelerometer readings.
 
-The compiled loop :func:`_filter` has a plain Python twin, :func:`filter_reference`, written
-with the numpy quaternion helpers; a test keeps them equal.
+The compiled loop :func:`_run` (started by :func:`_init_state`, its whole state in one array)
+runs over the whole recording here and chunk by chunk in imucal.live.attitude; it has a plain
+Python twin, :func:`filter_reference`, written with the numpy quaternion helpers; a test keeps
+them equal.
 """
 
 from __future__ import annotations
@@ -226,81 +228,123 @@ def _inv3(m, out):
     out[2, 0], out[2, 1], out[2, 2] = c02 / det, (b * c - a * e) / det, (a * d - b * b) / det
 
 
+N_LP = 14
+"""Low-pass channels of the filter: the accelerometer in frame I (3), R (9) and R·b (2)."""
+# the state, one array, so that the loop can run over a whole recording (run_quaternion_filter)
+# or chunk by chunk (imucal.live.attitude) with the same code: strapdown q_g, correction q_c,
+# bias b, covariance P (row-major), the two low-pass stages s1, s2 and output y, their
+# snapshots at a turn's start, the rest and turn detectors' averages (long/short gyro and
+# accelerometer, the disturbance average), then the scalars (rest, steady, disturbance and
+# calm times, vertical rate, gravity seen when still, time of the last sample)
+_QG, _QC, _BS, _PS = 0, 4, 8, 11
+_S1, _S2, _Y, _SN1, _SN2, _SNY = 20, 34, 48, 62, 76, 90
+_RG, _RS, _RA, _RSA, _RD = 104, 107, 110, 113, 116
+_REST_T, _STEADY_T, _DIST_T, _CALM_T, _WZ, _GREF, _TPREV = range(119, 126)
+STATE_SIZE = 126
+
+
 @njit(cache=True, nogil=True)
-def _filter(gyr, acc, t, p_extra, coef, q0, b0, p0, fixed_bias, use_fixed, out_q, out_b, out_p,
-            out_rest, out_turn):
-    """The per-sample loop. Inputs gyr, acc (N×3), t (N), p_extra (N: bias variance added
-    at each sample besides the drift, from the temperature); coefficients ``coef``
-    (QuaternionCoefficients.as_array); initial state q0 (4), b0 (3), p0 (3, variances);
-    ``fixed_bias`` (N×3, used when ``use_fixed``); outputs out_q (N×4), out_b, out_p (N×3),
-    out_rest, out_turn (N)."""
-    n = gyr.shape[0]
-    bq0, bq1, bq2, bqa1, bqa2 = coef[_B0], coef[_B1], coef[_B2], coef[_A1], coef[_A2]
-    tau, g_ref, dist = coef[_TAU], coef[_G], coef[_DIST]
-    estimate = coef[_ESTIMATE] > 0.0 and not use_fixed
-    gw, gx, gy, gz = 1.0, 0.0, 0.0, 0.0
-    cw, cx, cy, cz = q0[0], q0[1], q0[2], q0[3]
-    b = np.empty(3)
-    b[:] = b0
-    P = np.zeros((3, 3))
+def _init_state(gyr0, acc0, coef, q0, b0, p0, state):
+    """The filter's start, into ``state`` (STATE_SIZE): q_g = 1, q_c = q0, P = diag(p0), the
+    low-passes steady at the first sample (accelerometer, R of q0, R·b0), the detectors at the
+    first sample, gravity as configured, no sample before."""
+    state[:] = 0.0
+    state[_QG] = 1.0
+    for i in range(4):
+        state[_QC + i] = q0[i]
     for i in range(3):
-        P[i, i] = p0[i]
-    # accelerometer low-pass state in frame I, and the same low-pass of R (9) and R·b (2)
-    m = 14
-    x0 = np.zeros(m)
-    x0[0], x0[1], x0[2] = acc[0, 0], acc[0, 1], acc[0, 2]
-    r0 = np.zeros(3)
-    # R of the start attitude, and R·b0
+        state[_BS + i] = b0[i]
+        state[_PS + 4 * i] = p0[i]
+    x0 = np.zeros(N_LP)
+    x0[0], x0[1], x0[2] = acc0[0], acc0[1], acc0[2]
     for j in range(3):
         e = np.zeros(3)
         e[j] = 1.0
-        r0[0], r0[1], r0[2] = _rot(cw, cx, cy, cz, e[0], e[1], e[2])
+        r0 = _rot(q0[0], q0[1], q0[2], q0[3], e[0], e[1], e[2])
         for i in range(3):
             x0[3 + 3 * i + j] = r0[i]
     for i in range(2):
-        x0[12 + i] = x0[3 + 3 * i] * b[0] + x0[4 + 3 * i] * b[1] + x0[5 + 3 * i] * b[2]
-    s1 = np.empty(m)
-    s2 = np.empty(m)
-    if bq0 > 0.0:  # biquad state for a steady input equal to x0
-        for i in range(m):
-            s1[i] = (1.0 - bq0) * x0[i]
-            s2[i] = (bq2 - bqa2) * x0[i]
-    else:
-        s1[:] = x0
-        s2[:] = x0
-    xin = np.empty(m)
-    y = np.empty(m)
-    y[:] = x0
-    snap1 = s1.copy()
-    snap2 = s2.copy()
-    snapy = y.copy()
-    # rest detector: long and short low-passes of gyro and accelerometer
-    rg = np.empty(3)
-    rs = np.empty(3)
-    ra = np.empty(3)
-    rsa = np.empty(3)
-    rd = np.empty(3)
+        x0[12 + i] = x0[3 + 3 * i] * b0[0] + x0[4 + 3 * i] * b0[1] + x0[5 + 3 * i] * b0[2]
+    bq0, bq2, bqa2 = coef[_B0], coef[_B2], coef[_A2]
+    for i in range(N_LP):
+        if bq0 > 0.0:
+            state[_S1 + i] = (1.0 - bq0) * x0[i]
+            state[_S2 + i] = (bq2 - bqa2) * x0[i]
+        else:
+            state[_S1 + i] = x0[i]
+            state[_S2 + i] = x0[i]
+        state[_Y + i] = x0[i]
+        state[_SN1 + i] = state[_S1 + i]
+        state[_SN2 + i] = state[_S2 + i]
+        state[_SNY + i] = x0[i]
     for i in range(3):
-        rg[i] = gyr[0, i]
-        rs[i] = gyr[0, i]
-        ra[i] = acc[0, i]
-        rsa[i] = acc[0, i]
-        rd[i] = acc[0, i]
-    rest_time = 0.0
-    steady_time = 0.0
-    dist_time = 0.0
-    calm_time = 0.0
-    wz = 0.0
+        state[_RG + i] = gyr0[i]
+        state[_RS + i] = gyr0[i]
+        state[_RA + i] = acc0[i]
+        state[_RSA + i] = acc0[i]
+        state[_RD + i] = acc0[i]
+    state[_GREF] = coef[_G]
+    state[_TPREV] = np.nan
+
+
+@njit(cache=True, nogil=True)
+def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, out_b, out_p,
+         out_rest, out_turn):
+    """The per-sample loop, over one chunk (or the whole recording), in place on ``state``
+    (from :func:`_init_state`). Inputs gyr, acc (N×3), t (N), p_extra (N: bias variance added
+    at each sample besides the drift, from the temperature: :func:`temperature_variance`);
+    ``fixed_bias`` (N×3, used instead of the estimate when ``use_fixed``); coefficients
+    ``coef`` (QuaternionCoefficients.as_array); ``dt0``: the interval before the first sample
+    when none came before (t[1] − t[0]); outputs out_q (N×4), out_b, out_p (N×3, bias and its
+    variance), out_rest, out_turn (N)."""
+    n = gyr.shape[0]
+    bq0, bq1, bq2, bqa1, bqa2 = coef[_B0], coef[_B1], coef[_B2], coef[_A1], \
+        coef[_A2]
+    tau, dist = coef[_TAU], coef[_DIST]
+    estimate = coef[_ESTIMATE] > 0.0 and not use_fixed
+    m = N_LP
+    gw, gx, gy, gz = state[_QG], state[_QG + 1], state[_QG + 2], state[_QG + 3]
+    cw, cx, cy, cz = state[_QC], state[_QC + 1], state[_QC + 2], state[_QC + 3]
+    b = state[_BS:_PS].copy()
+    P = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = state[_PS + 3 * i + j]
+    s1 = state[_S1:_S2].copy()
+    s2 = state[_S2:_Y].copy()
+    y = state[_Y:_SN1].copy()
+    snap1 = state[_SN1:_SN2].copy()
+    snap2 = state[_SN2:_SNY].copy()
+    snapy = state[_SNY:_RG].copy()
+    rg = state[_RG:_RS].copy()
+    rs = state[_RS:_RA].copy()
+    ra = state[_RA:_RSA].copy()
+    rsa = state[_RSA:_RD].copy()
+    rd = state[_RD:_REST_T].copy()
+    rest_time = state[_REST_T]
+    steady_time = state[_STEADY_T]
+    dist_time = state[_DIST_T]
+    calm_time = state[_CALM_T]
+    wz = state[_WZ]
+    g_ref = state[_GREF]
+    t_prev = state[_TPREV]
+    xin = np.empty(m)
+    r0 = np.zeros(3)
     H = np.zeros((3, 3))
     e = np.zeros(3)
     w = np.zeros(3)
-    S = np.empty((3, 3))  # scratch for the Kalman algebra (no allocation per sample)
+    S = np.empty((3, 3))
     Si = np.empty((3, 3))
     PHt = np.empty((3, 3))
     K = np.empty((3, 3))
     HP = np.empty((3, 3))
     for k in range(n):
-        dt = t[k] - t[k - 1] if k > 0 else (t[1] - t[0] if n > 1 else 0.0)
+        if k > 0:
+            dt = t[k] - t[k - 1]
+        elif math.isnan(t_prev):
+            dt = dt0
+        else:
+            dt = t[0] - t_prev
         if use_fixed:
             b[0], b[1], b[2] = fixed_bias[k, 0], fixed_bias[k, 1], fixed_bias[k, 2]
         # --- rest detection
@@ -466,14 +510,39 @@ def _filter(gyr, acc, t, p_extra, coef, q0, b0, p0, fixed_bias, use_fixed, out_q
         for i in range(3):
             out_b[k, i] = b[i]
             out_p[k, i] = P[i, i]
+    state[_QG], state[_QG + 1], state[_QG + 2], state[_QG + 3] = gw, gx, gy, gz
+    state[_QC], state[_QC + 1], state[_QC + 2], state[_QC + 3] = cw, cx, cy, cz
+    state[_BS:_PS] = b
+    for i in range(3):
+        for j in range(3):
+            state[_PS + 3 * i + j] = P[i, j]
+    state[_S1:_S2] = s1
+    state[_S2:_Y] = s2
+    state[_Y:_SN1] = y
+    state[_SN1:_SN2] = snap1
+    state[_SN2:_SNY] = snap2
+    state[_SNY:_RG] = snapy
+    state[_RG:_RS] = rg
+    state[_RS:_RA] = rs
+    state[_RA:_RSA] = ra
+    state[_RSA:_RD] = rsa
+    state[_RD:_REST_T] = rd
+    state[_REST_T] = rest_time
+    state[_STEADY_T] = steady_time
+    state[_DIST_T] = dist_time
+    state[_CALM_T] = calm_time
+    state[_WZ] = wz
+    state[_GREF] = g_ref
+    if n > 0:
+        state[_TPREV] = t[n - 1]
 
 
 def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: QuaternionCoefficients,
                      q0: np.ndarray, b0: np.ndarray, p0: np.ndarray,
                      fixed_bias: np.ndarray | None = None,
                      p_extra: np.ndarray | None = None) -> QuaternionFilterResult:
-    """The plain Python version of :func:`_filter` (same steps, numpy quaternion helpers and
-    matrices; slow — for the test that keeps the two equal)."""
+    """The plain Python version of :func:`_run` over a whole recording (same steps, numpy
+    quaternion helpers and matrices; slow — for the test that keeps the two equal)."""
     n = len(t)
     c = coef
     bq = np.array(c.biquad)
@@ -619,6 +688,27 @@ def temperature_variance(temp: np.ndarray | None, t: np.ndarray,
     return math.radians(settings.bias_tempco_dps_per_c) ** 2 * dtemp
 
 
+@njit(cache=True, nogil=True)
+def temperature_variance_chunk(temp, temp_al, tempco2, tstate, out):
+    """:func:`temperature_variance` sample by sample, for a stream fed in chunks: ``out`` (N) ←
+    tempco2·|ΔT| on the temperature's low-pass (coefficient ``temp_al``), whose state
+    ``tstate`` ([low-pass, started]: zeros at the start) carries over between calls; a
+    non-finite temperature adds nothing and leaves the low-pass as it was."""
+    t_lp = tstate[0]
+    t_on = tstate[1] > 0.0
+    for k in range(temp.shape[0]):
+        out[k] = 0.0
+        if tempco2 > 0.0 and math.isfinite(temp[k]):
+            if not t_on:
+                t_lp = temp[k]
+                t_on = True
+            lp = temp_al * temp[k] + (1.0 - temp_al) * t_lp
+            out[k] = tempco2 * abs(lp - t_lp)
+            t_lp = lp
+    tstate[0] = t_lp
+    tstate[1] = 1.0 if t_on else 0.0
+
+
 def initial_variance(settings: QuaternionFilterSettings, b0_sigma: np.ndarray | None):
     """The starting bias variances: the alignment's σ² when given, else the prior's."""
     if b0_sigma is None:
@@ -641,13 +731,17 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     if n == 0:
         return out
     t = np.ascontiguousarray(t, float)
-    coef = QuaternionCoefficients.from_settings(settings, t)
-    _filter(np.ascontiguousarray(gyro, float), np.ascontiguousarray(accel, float), t,
-            temperature_variance(temp, t, settings), coef.as_array(), np.asarray(q0, float),
-            np.zeros(3) if b0 is None else np.asarray(b0, float),
-            initial_variance(settings, b0_sigma),
-            np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
-            bias is not None, out.q, out.bias, out.bias_sigma, out.rest, out.turning)
+    gyro = np.ascontiguousarray(gyro, float)
+    accel = np.ascontiguousarray(accel, float)
+    coef = QuaternionCoefficients.from_settings(settings, t).as_array()
+    state = np.empty(STATE_SIZE)
+    _init_state(gyro[0], accel[0], coef, np.asarray(q0, float),
+                np.zeros(3) if b0 is None else np.asarray(b0, float),
+                initial_variance(settings, b0_sigma), state)
+    _run(gyro, accel, t, temperature_variance(temp, t, settings),
+         np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
+         bias is not None, coef, t[1] - t[0] if n > 1 else 0.0, state,
+         out.q, out.bias, out.bias_sigma, out.rest, out.turning)
     np.sqrt(np.maximum(out.bias_sigma, 0.0), out=out.bias_sigma)
     return out
 
