@@ -541,6 +541,7 @@ def select_model(stats: PoseStats, gravity: float,
             continue
         weak = weak_parameters(f)
         ok = not weak and np.isfinite(f.normal_condition)
+        assert f.noise_floor_chi2 is not None  # fit_pose_stats always sets it
         bic = float(f.noise_floor_chi2) + (m + extra) * math.log(n)
         why = (f"condition {f.normal_condition:.3g}" + ("" if ok else
                                                          f"; not determined: {', '.join(weak)}"))
@@ -554,8 +555,8 @@ def select_model(stats: PoseStats, gravity: float,
     missing: list[str] = []
     for c in larger:
         if not c.identifiable:
-            extra = [w for w in c.weak if w not in PARAMS[:best.model]]
-            missing += extra or list(PARAMS[best.model:c.model])
+            left_out = [w for w in c.weak if w not in PARAMS[:best.model]]
+            missing += left_out or list(PARAMS[best.model:c.model])
     advice = advice_for(missing)
     parts = [f"{MODEL_NAMES[best.model]} ({best.model} parameters)"]
     for c in sorted(cands.values(), key=lambda c: c.model):
@@ -566,4 +567,5 @@ def select_model(stats: PoseStats, gravity: float,
         else:
             parts.append(f"{c.model}: BIC {c.bic - best.bic:+.1f} against it")
     reason = "; ".join(parts)
+    assert best.fit is not None  # an identifiable candidate has its fit
     return ModelChoice(best.model, best.fit, cands, reason, advice)

@@ -122,16 +122,17 @@ def run_batch(command: str, files: list[Path], options: dict[str, Any],
     task = task or run_file
 
     command_function(command)  # an unknown command fails before a cluster starts
-    reports = [None if report_files is None else str(p) for p in
-               (report_files or [None] * len(files))]
+    reports: list[str | None] = [None] * len(files) if not report_files \
+        else [str(p) for p in report_files]
     jobs = [(str(f), r) for f, r in zip(files, reports, strict=True)]
     rows: list[dict[str, Any] | None] = [None] * len(jobs)
     if settings.workers == 0 and settings.scheduler_address is None:
         for i, (f, r) in enumerate(jobs):
-            rows[i] = task(command, f, options, r)
+            row = task(command, f, options, r)
+            rows[i] = row
             if on_result is not None:
-                on_result(rows[i])
-        where = {"kind": "serial", "workers": 0}
+                on_result(row)
+        where: dict[str, Any] = {"kind": "serial", "workers": 0}
     else:
         where = _run_on_dask(task, command, jobs, options, settings, rows, on_result)
     done = [r for r in rows if r is not None]
@@ -155,7 +156,7 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
                 raise ImucalError(f"--scheduler {settings.scheduler_address}: cannot reach a "
                                   f"Dask scheduler there ({_one_line(exc)}); start one with "
                                   "`dask scheduler` (docs/batch.md)") from None
-            where = {"kind": "scheduler", "address": settings.scheduler_address}
+            where: dict[str, Any] = {"kind": "scheduler", "address": settings.scheduler_address}
         else:
             from distributed import LocalCluster
 

@@ -223,7 +223,7 @@ def format_rows(values: np.ndarray, kinds: Sequence[int], blank: bool,
     while True:
         pos, rows = _format_block(values[done:], kind, blank, out, _P10)
         if done + rows == values.shape[0] and not parts:
-            return memoryview(out)[:pos]
+            return out.data[:pos]  # the buffer itself (a memoryview), no copy
         parts.append(bytes(out[:pos]))
         done += rows
         if done == values.shape[0]:
