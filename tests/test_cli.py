@@ -204,3 +204,53 @@ def test_model_6_on_exactly_six_axis_poses_uses_the_closed_form():
     m6 = json.loads(run_cli("calibrate", six, "--model", "6", "--json").stdout)
     assert np.allclose(m6["accel"]["bias"], auto["accel"]["bias"])
     assert np.allclose(m6["accel"]["scale"], auto["accel"]["scale"])
+
+
+@pytest.fixture(scope="module")
+def warm_session(tmp_path_factory):
+    path = tmp_path_factory.mktemp("warm") / "warm.mcap"
+    run_cli("simulate", "warm-up", "--seed", "1", "--duration", "600", "-o", path)
+    return path
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--reference-temperature", "nan"], "--reference-temperature must be a temperature within"),
+    (["--reference-temperature", "1e6"], "--reference-temperature must be a temperature within"),
+    (["--reference-temperature", "60"], "outside the fitted range"),
+    (["--bin-width", "1e300"], "--bin-width must be within"),
+    (["--min-span", "1e9"], "--min-span must be within"),
+    (["--px4-accel-id", "99999999999999999999", "--px4", "p.params"], "--px4-accel-id must be"),
+    (["--px4-gyro-id", "-5", "--px4", "p.params"], "--px4-gyro-id must be"),
+])
+def test_tempcal_refuses_hostile_options(tmp_path, warm_session, args, needle):
+    args = [str(tmp_path / a) if a == "p.params" else a for a in args]
+    out = tmp_path / "t.json"
+    proc = run_cli("tempcal", warm_session, *args, "-o", out, check=False)
+    assert_one_line_error(proc, needle)
+    assert proc.returncode == 2 and not out.exists() and not (tmp_path / "p.params").exists()
+
+
+def test_tempcal_writes_a_high_px4_device_id_as_its_int32_pattern(tmp_path, warm_session):
+    """PX4 device IDs are uint32 held in int32 parameters: 3000000000 is stored as the same
+    32 bits, 3000000000 − 2**32."""
+    params = tmp_path / "p.params"
+    run_cli("tempcal", warm_session, "--px4-accel-id", "3000000000", "--px4-gyro-id", "5",
+            "--px4", params)
+    ids = {f[2]: int(f[3]) for f in (ln.split("\t") for ln in params.read_text().splitlines())
+           if len(f) > 3 and f[2].endswith("_ID")}
+    assert ids == {"TC_A0_ID": 3000000000 - 2**32, "TC_G0_ID": 5}
+
+
+def test_tempcal_tclr_refuses_a_non_dataflash_file_in_one_line():
+    ulg = ROOT.parent / "shared" / "data" / "flight_logs" / "sample_log_small.ulg"
+    if not ulg.exists():
+        pytest.skip("shared flight logs not present")
+    proc = run_cli("tempcal", ulg, "--tclr", check=False)
+    assert_one_line_error(proc, "not an ArduPilot DataFlash log")
+
+
+def test_drift_bounds_the_window_in_its_settings():
+    proc = run_cli("drift", ROOT / "sample_logs" / "static.mcap", "--window", "1000000000",
+                   check=False)
+    assert_one_line_error(proc, "--window must be within 2..1,000,000 samples")
+    assert "record at least" not in proc.stderr

@@ -20,6 +20,12 @@ class TauSpacing(str, Enum):
 TAU_SPACINGS = tuple(m.value for m in TauSpacing)
 
 
+MAX_WINDOW = 1_000_000
+"""The largest clipped-drift window C, samples (the estimate needs several whole windows)."""
+MAX_CLIP_SIGMA = 100.0
+"""The widest clip half-width k, σ (beyond it nothing is ever clipped)."""
+
+
 @dataclass(frozen=True)
 class DriftSettings:
     """How to characterise a still recording; validated on construction."""
@@ -34,10 +40,12 @@ class DriftSettings:
     """Window estimates kept for plots (count; decimated by averaging beyond it)."""
 
     def __post_init__(self) -> None:
-        if self.clip.window < 2:
-            raise ImucalError("--window must be at least 2 samples")
-        if not self.clip.k > 0:
-            raise ImucalError("--clip must be positive")
+        if not 2 <= self.clip.window <= MAX_WINDOW:
+            raise ImucalError(f"--window must be within 2..{MAX_WINDOW:,} samples (got "
+                              f"{self.clip.window:,})")
+        if not 0 < self.clip.k <= MAX_CLIP_SIGMA:  # also refuses NaN
+            raise ImucalError(f"--clip must be within 0 < k ≤ {MAX_CLIP_SIGMA:g} σ (got "
+                              f"{self.clip.k:g})")
         if self.clip.basic not in BASIC_VALUES:
             raise ImucalError(f"--basic must be one of {', '.join(BASIC_VALUES)}")
         if self.tau_spacing not in TAU_SPACINGS:

@@ -36,6 +36,14 @@ EXPORT_MAX_ORDER = 3
 """ArduPilot's INS_TCAL and PX4's TC_* hold cubics."""
 
 
+BIN_WIDTH_RANGE_C = (0.05, 5.0)
+"""Accepted temperature bin widths, °C (ArduPilot learns in 0.5 °C steps)."""
+SENSOR_TEMPERATURE_RANGE_C = (-40.0, 85.0)
+"""The MPU-6050's operating temperature range, °C (its datasheet)."""
+MIN_SPAN_RANGE_C = (1.0, SENSOR_TEMPERATURE_RANGE_C[1] - SENSOR_TEMPERATURE_RANGE_C[0])
+"""Accepted smallest spans, °C: up to the whole operating range."""
+
+
 @dataclass(frozen=True)
 class TempcalSettings:
     """How to fit bias(T). Temperatures in °C, times in s."""
@@ -55,8 +63,8 @@ class TempcalSettings:
     max_motion_fraction: float = 0.01
     """Refuse when more of the recording than this moves; less is left out with a warning."""
 
-
-DEFAULT_TEMPCAL = TempcalSettings()
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 def validate(s: TempcalSettings) -> None:
@@ -64,8 +72,29 @@ def validate(s: TempcalSettings) -> None:
         raise ImucalError(f"--order must be 1 to {MAX_ORDER}")
     if not 1 <= s.max_order <= MAX_ORDER:
         raise ImucalError(f"the highest order must be 1 to {MAX_ORDER}")
-    if not s.bin_width_c > 0 or not s.min_span_c > 0:
-        raise ImucalError("the bin width and the minimum span must be positive (°C)")
+    lo, hi = BIN_WIDTH_RANGE_C
+    if not lo <= s.bin_width_c <= hi:  # also refuses NaN
+        raise ImucalError(f"--bin-width must be within {lo:g}..{hi:g} °C (got {s.bin_width_c:g})")
+    lo, hi = MIN_SPAN_RANGE_C
+    if not lo <= s.min_span_c <= hi:
+        raise ImucalError(f"--min-span must be within {lo:g}..{hi:g} °C, the sensor's operating "
+                          f"range (got {s.min_span_c:g})")
+    lo, hi = SENSOR_TEMPERATURE_RANGE_C
+    if s.reference_temperature_c is not None and not lo <= s.reference_temperature_c <= hi:
+        raise ImucalError(f"--reference-temperature must be a temperature within the sensor's "
+                          f"operating range {lo:g}..{hi:g} °C (got {s.reference_temperature_c:g})")
+
+
+def check_reference(ref: float, lo: float, hi: float) -> None:
+    """Refuse a chosen reference temperature outside the fitted range ``lo``..``hi`` (°C): the
+    fit says nothing there, so a correction relative to it would be extrapolated."""
+    if not lo <= ref <= hi:
+        raise ImucalError(f"--reference-temperature {ref:g} °C is outside the fitted range "
+                          f"{lo:.1f} … {hi:.1f} °C: give one within it, or drop it (default: "
+                          "the middle of the range)")
+
+
+DEFAULT_TEMPCAL = TempcalSettings()
 
 
 @dataclass
@@ -290,6 +319,7 @@ def tempcal(data: ImuData, settings: TempcalSettings = DEFAULT_TEMPCAL,
         ref = settings.reference_temperature_c
         if ref is None:
             ref = 0.5 * (bins.t_min_c + bins.t_max_c)
+        check_reference(ref, bins.t_min_c, bins.t_max_c)
     for name, fit in (("accel", accel), ("gyro", gyro)):
         for ax, a in zip("xyz", fit.axes, strict=True):
             rej = int(np.count_nonzero(a.weights == 0))
@@ -401,6 +431,7 @@ def tempcal_from_bins(accel: tuple[np.ndarray, np.ndarray, np.ndarray],
     else:
         ref = settings.reference_temperature_c if settings.reference_temperature_c is not None \
             else 0.5 * (lo + hi)
+        check_reference(ref, lo, hi)
     return TempcalResult(
         source=source, settings=settings, accel=acc, gyro=gyr, reference_temperature_c=float(ref),
         span_c=hi - lo, temperature_range_c=(lo, hi), rise_rate_c_per_min=math.nan,

@@ -106,6 +106,11 @@ def tempcal_cmd(
         raise ImucalError("--ardupilot-imu must be 1, 2 or 3")
     if not 0 <= px4_instance <= 3:
         raise ImucalError("--px4-instance must be 0..3")
+    from imucal.io.px4_params import px4_device_id_param
+
+    for value, flag in ((px4_accel_id, "--px4-accel-id"), (px4_gyro_id, "--px4-gyro-id")):
+        if value is not None:
+            px4_device_id_param(value, flag)  # refused before the fit, not after
     from imucal.io.output import atomic_output, check_outputs
 
     # -o may name the --calibration file it extends (read first, replaced atomically)

@@ -18,12 +18,25 @@ from pathlib import Path
 
 import numpy as np
 
+from imucal.errors import ImucalError
 from imucal.io.calibration_file import TemperatureCorrection
 
 FRD = np.array([1.0, -1.0, -1.0])
 """imucal sensor frame → FRD, per axis (docs/conventions.md §2)."""
 INT32, REAL32 = 6, 9
 """MAV_PARAM_TYPE of the values."""
+
+
+def px4_device_id_param(device_id: int, option: str = "the device ID") -> int:
+    """A PX4 device ID as the TC_*_ID parameter holds it. PX4 device IDs are uint32 (the
+    driver's bus type, bus, address and device type packed in 32 bits) but its parameters are
+    int32 (``PARAM_DEFINE_INT32(TC_A0_ID, 0)`` in PX4's temperature_compensation parameter
+    files), so an ID of 2**31 or more is stored as the same 32-bit pattern, negative. Refuses
+    an ID outside 0..2**32 − 1 (``option``: its name, for the message)."""
+    if not 0 <= device_id <= 0xFFFFFFFF:
+        raise ImucalError(f"{option} must be a PX4 device ID within 0..{0xFFFFFFFF} (a uint32; "
+                          f"got {device_id}): copy it from CAL_ACCn_ID / CAL_GYROn_ID")
+    return device_id - (1 << 32) if device_id >= 1 << 31 else device_id
 
 
 def px4_params(tc: TemperatureCorrection, instance: int = 0, accel_id: int | None = None,
@@ -39,7 +52,7 @@ def px4_params(tc: TemperatureCorrection, instance: int = 0, accel_id: int | Non
         p = f"TC_{tag}{instance}"
         out.append((f"TC_{tag}_ENABLE", 1, INT32))
         if dev is not None:
-            out.append((f"{p}_ID", int(dev), INT32))
+            out.append((f"{p}_ID", px4_device_id_param(int(dev)), INT32))
         out += [(f"{p}_TREF", tref, REAL32), (f"{p}_TMIN", lo, REAL32), (f"{p}_TMAX", hi, REAL32)]
         for k in range(4):
             for i in range(3):

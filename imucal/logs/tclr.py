@@ -33,7 +33,14 @@ def read_tclr(path: str | Path, imu: int | None = None) -> tuple[int, TclrBins, 
     instance (0-based ``I``), default the first one logged."""
     from pymavlink import DFReader
 
+    from imucal.logs.dataflash import looks_like_dataflash
+
     path = Path(path)
+    if not path.is_file() or not looks_like_dataflash(path):
+        # checked first: pymavlink reads any bytes, printing a line per bad record
+        raise ImucalError(f"{path.name} is not an ArduPilot DataFlash log (.bin): --tclr reads "
+                          "the TCLR learning records ArduPilot logs; drop --tclr for other "
+                          "recordings")
     try:
         reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
     except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on damage
