@@ -113,3 +113,24 @@ def test_csv_duplicate_column_in_any_case_is_refused(tmp_path):
             read_imu_csv(_csv(tmp_path, "dup.csv", header, rows))
     data = read_imu_csv(_csv(tmp_path, "ok.csv", "t,ax,ay,az,gx,gy,gz,note", rows))
     assert data.accel[0, 0] == 0.01
+
+
+def test_dataflash_cut_inside_a_record_is_truncated(tmp_path):
+    cut = tmp_path / "cut.BIN"
+    cut.write_bytes((FLIGHT / "test.BIN").read_bytes()[:19660])  # 1 byte of the next record
+    info = json.loads(run_cli("info", cut, "--json").stdout)
+    assert info["truncated"] is True and "cut short" in info["truncation"]
+    proc = run_cli("export", cut, "-o", tmp_path / "c.csv")
+    assert "cut short" in proc.stderr
+    whole = tmp_path / "whole.BIN"  # cut at a record boundary: nothing is cut short
+    whole.write_bytes((FLIGHT / "test.BIN").read_bytes()[:19659])
+    info = json.loads(run_cli("info", whole, "--json").stdout)
+    assert info["truncated"] is False, info["truncation"]
+
+
+def test_empty_dataflash_says_empty(tmp_path):
+    empty = tmp_path / "empty.BIN"
+    empty.write_bytes(b"")
+    proc = run_cli("info", empty, check=False)
+    assert_one_line_error(proc, "the file is empty", "copy the .bin")
+    assert "mmap" not in proc.stderr and proc.returncode == 2

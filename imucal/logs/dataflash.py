@@ -67,10 +67,34 @@ class _Records:
         self.notes = notes
         self.warns = warns
         self._cache: dict[str, dict[str, np.ndarray] | None] = {}
+        self.cut = ""
+        """The type of the record the file ends inside ("?" unknown), set by check_end."""
 
     @property
     def names(self) -> list[str]:
         return sorted(n for n, i in self.r.name_to_id.items() if self.r.counts[i])
+
+    def check_end(self) -> None:
+        """Warn once when the file ends inside a record: the last indexed record runs past
+        the end, or bytes after it (not zero / erased-flash padding) are a record cut short."""
+        last_end, last_name = 0, ""
+        for name, mtype in self.r.name_to_id.items():
+            if self.r.counts[mtype] and len(self.r.offsets[mtype]):
+                end = int(max(self.r.offsets[mtype])) + int(self.r.formats[mtype].len)
+                if end > last_end:
+                    last_end, last_name = end, name
+        size = int(self.buf.size)
+        if last_end > size:
+            self.cut = last_name
+            self.warns.append(f"{last_name}: the last record is cut short (file truncated); "
+                              "dropped")
+        elif 0 < last_end < size:
+            tail = self.buf[last_end:]
+            if np.any((tail != 0) & (tail != 0xFF)):
+                self.cut = "?"
+                self.warns.append(f"the file ends inside a record, cut short (file "
+                                  f"truncated): the {size - last_end} byte(s) after the last "
+                                  "whole record were dropped")
 
     def offsets(self, name: str) -> np.ndarray:
         mtype = self.r.name_to_id.get(name)
@@ -100,7 +124,9 @@ class _Records:
         ofs = self.offsets(name)
         whole = ofs + fmt.len <= self.buf.size
         if not whole.all():
-            self.warns.append(f"{name}: the last record is cut short (file truncated); dropped")
+            if self.cut != name:  # else check_end has said so
+                self.warns.append(f"{name}: the last record is cut short (file truncated); "
+                                  "dropped")
             ofs = ofs[whole]
         rows = np.empty((ofs.size, dtype.itemsize), np.uint8)
         body = ofs + 3
@@ -204,6 +230,9 @@ def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
     from pymavlink import DFReader
 
     name = path.name
+    if path.is_file() and path.stat().st_size == 0:
+        raise ImucalError(f"{name}: the file is empty (0 bytes): the log was not written or "
+                          "copied; copy the .bin from the flight controller's SD card again")
     try:
         with _captured_output() as chatter:
             reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
@@ -220,6 +249,7 @@ def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
         warns.append("the log is damaged: reading stopped at an unknown record type")
     try:
         recs = _Records(reader, notes, warns)
+        recs.check_end()
         return _read(recs, name, sel, notes, warns)
     finally:
         with contextlib.suppress(Exception):
