@@ -254,3 +254,10 @@ def test_drift_bounds_the_window_in_its_settings():
                    check=False)
     assert_one_line_error(proc, "--window must be within 2..1,000,000 samples")
     assert "record at least" not in proc.stderr
+
+
+def test_multi_model_6_on_the_six_axis_poses_gives_advice_the_file_does_not_already_meet():
+    proc = run_cli("calibrate", ROOT / "sample_logs" / "six_position.mcap", "--method", "multi",
+                   "--model", "6", check=False)
+    assert_one_line_error(proc, "exactly the six axis up/down poses", "--method six")
+    assert "each axis once pointing up and once down" not in proc.stderr

@@ -467,7 +467,8 @@ def _multi(data: ImuData, ivs: list[StillInterval], g: float, start,
     try:
         choice = mp.select_model(stats, g, start=start, models=models)
     except ValueError as exc:
-        raise ImucalError(_undetermined(n, settings.model, str(exc), stats, g, start)) from None
+        raise ImucalError(_undetermined(n, settings.model, str(exc), stats, g, start,
+                                        six=len(_six_means(ivs)[0]) == 6)) from None
     if dtemp is not None:  # the temperature changed: a bias slope too, if BIC wants it
         try:
             warm = mp.select_model(stats, g, start=start, models=models, dtemp=dtemp)
@@ -535,8 +536,10 @@ def _pose_dtemp(data: ImuData, ivs: list[StillInterval]) -> tuple[np.ndarray | N
     return tm - w @ tm / w.sum(), float(np.ptp(tm))
 
 
-def _undetermined(n: int, model: str, why: str, stats: mp.PoseStats, g: float, start) -> str:
-    """The refusal when the poses do not determine the (smallest) model: what to record."""
+def _undetermined(n: int, model: str, why: str, stats: mp.PoseStats, g: float, start,
+                  six: bool = False) -> str:
+    """The refusal when the poses do not determine the (smallest) model: what to record
+    (``six``: the poses include every axis once up and once down)."""
     ups = stats.mean / np.linalg.norm(stats.mean, axis=1, keepdims=True)
     spread = float(np.degrees(np.arccos(np.clip(ups @ ups.mean(axis=0) /
                                                 np.linalg.norm(ups.mean(axis=0)), -1, 1))).max())
@@ -548,6 +551,11 @@ def _undetermined(n: int, model: str, why: str, stats: mp.PoseStats, g: float, s
             advice = "; ".join(mp.advice_for(mp.weak_parameters(f)))
         except (np.linalg.LinAlgError, ValueError):
             advice = ""
+    if six and n == 6:
+        return (f"the {n} still poses do not determine {what} by least squares ({why}): they "
+                "are exactly the six axis up/down poses, which the six-position closed form "
+                "solves — use --method six (or auto), or record at least one more still pose "
+                "tilted between axes for --method multi")
     return (f"the {n} still poses do not determine {what} ({why}; the poses span only "
             f"{spread:.0f}° around their mean direction): "
             + (advice + ", or use --model auto" if advice else
