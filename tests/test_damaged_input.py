@@ -134,3 +134,28 @@ def test_empty_dataflash_says_empty(tmp_path):
     proc = run_cli("info", empty, check=False)
     assert_one_line_error(proc, "the file is empty", "copy the .bin")
     assert "mmap" not in proc.stderr and proc.returncode == 2
+
+
+def test_demo_refuses_paths_it_would_damage(tmp_path):
+    from imucal.commands.report import DEMO_MARKER, check_demo_folder
+    from imucal.errors import ImucalError
+
+    assert_one_line_error(run_cli("demo", "-o", "", check=False), "-o is empty", "-o imucal-demo")
+    existing = tmp_path / "f.mcap"
+    existing.write_bytes(b"a recording")
+    assert_one_line_error(run_cli("demo", "-o", existing, check=False), "not a folder")
+    assert existing.read_bytes() == b"a recording"
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "imu.yaml").write_text("mine")
+    (busy / "cal.json").write_text("{}")
+    assert_one_line_error(run_cli("demo", "-o", busy, check=False), "holds other files",
+                          "--force")
+    assert (busy / "imu.yaml").read_text() == "mine" and (busy / "cal.json").read_text() == "{}"
+    assert not (busy / "calibration.mcap").exists()
+    assert check_demo_folder(str(busy), force=True) == busy
+    (busy / DEMO_MARKER).write_text("")  # an earlier demo's folder may be written again
+    assert check_demo_folder(str(busy), force=False) == busy
+    assert check_demo_folder(str(tmp_path / "new"), force=False) == tmp_path / "new"
+    with pytest.raises(ImucalError, match="is empty"):
+        check_demo_folder("  ", force=True)

@@ -115,10 +115,37 @@ def report_cmd(
         console.print(f"  note: no calibration section: {escape(content.calibration_note)}")
 
 
+DEMO_MARKER = ".imucal-demo"
+"""The file `imucal demo` leaves in its folder: a later demo may replace that folder's files."""
+
+
+def check_demo_folder(output: str, force: bool) -> Path:
+    """The demo's output folder, refused (one line, the fix) when empty, an existing
+    non-folder, or a non-empty folder that no earlier demo wrote (no :data:`DEMO_MARKER`)
+    unless ``force``."""
+    if not output.strip():
+        raise ImucalError("-o is empty: give a folder for the demo's sessions and reports "
+                          "(e.g. -o imucal-demo)")
+    path = Path(output)
+    if path.exists() and not path.is_dir():
+        raise ImucalError(f"-o {path} exists and is not a folder; give a new or empty folder "
+                          "for the demo's outputs (e.g. -o imucal-demo)")
+    if path.is_dir() and not force and not (path / DEMO_MARKER).exists() and \
+            any(path.iterdir()):
+        raise ImucalError(f"-o {path} is a folder that holds other files (not an earlier demo's "
+                          "output); give a new or empty folder, or add --force to write the "
+                          "demo's files into it (replacing files of the same names)")
+    return path
+
+
 def demo_cmd(
-    output: Annotated[Path, typer.Option("-o", "--output", help="Folder for the sessions and "
-                                         "reports.")] = Path("imucal-demo"),
+    output_dir: Annotated[str, typer.Option("-o", "--output", help="Folder for the sessions and "
+                                        "reports (new or empty, or an earlier demo's).")
+                      ] = "imucal-demo",
     seed: Annotated[int, typer.Option(help="Simulator seed.")] = 1,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Write into a folder that holds other files (files named as the "
+        "demo's are replaced).")] = False,
 ) -> None:
     """Run the whole job with no hardware: simulate a multi-position calibration capture, a
     warm-up, a still recording and a flight; calibrate, fit bias against temperature,
@@ -140,6 +167,7 @@ def demo_cmd(
     )
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.load import load_imu
+    from imucal.io.output import atomic_output, describe_os_error
     from imucal.report.html_report import Report
     from imucal.report.session_report import (
         add_sections,
@@ -150,8 +178,14 @@ def demo_cmd(
     )
     from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
+    output = check_demo_folder(output_dir, force)
     t0 = time.perf_counter()
-    output.mkdir(parents=True, exist_ok=True)
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+        (output / DEMO_MARKER).write_text("written by `imucal demo`: a later demo may replace "
+                                          "the files in this folder\n")
+    except OSError as exc:
+        raise ImucalError(describe_os_error(exc, output)) from None
     paths = {k: output / f"{k}.mcap" for k in ("calibration", "warm-up", "still", "flight")}
     steps = ["simulate calibration capture", "simulate warm-up", "simulate still recording",
              "simulate flight", "calibrate", "temperature model", "drift and noise",
@@ -165,37 +199,41 @@ def demo_cmd(
             prog.update(task, completed=i, description=steps[i] if i < len(steps) else "done")
 
         step(0)
-        simulate(SimSettings(scenario="multi-position", seed=seed, poses=26,
-                             samples_per_pose=4000)).write(paths["calibration"])
+        with atomic_output(paths["calibration"]) as tmp:
+            simulate(SimSettings(scenario="multi-position", seed=seed, poses=26,
+                                 samples_per_pose=4000)).write(tmp)
         step(1)
         # the same unit (seed) cold-started at 12 °C, warming to 48 °C in 5 minutes
-        simulate(SimSettings(scenario="warm-up", seed=seed, duration_s=300.0,
-                             warmup=WarmupSettings(start_c=12.0, end_c=48.0))).write(
-            paths["warm-up"])
+        with atomic_output(paths["warm-up"]) as tmp:
+            simulate(SimSettings(scenario="warm-up", seed=seed, duration_s=300.0,
+                                 warmup=WarmupSettings(start_c=12.0, end_c=48.0))).write(tmp)
         step(2)
-        simulate(SimSettings(scenario="static", seed=seed, duration_s=1800.0)).write(
-            paths["still"])
+        with atomic_output(paths["still"]) as tmp:
+            simulate(SimSettings(scenario="static", seed=seed, duration_s=1800.0)).write(tmp)
         step(3)
-        simulate(SimSettings(scenario="flight", seed=seed, duration_s=120.0)).write(
-            paths["flight"])
+        with atomic_output(paths["flight"]) as tmp:
+            simulate(SimSettings(scenario="flight", seed=seed, duration_s=120.0)).write(tmp)
         step(4)
         cal_data = load_imu(paths["calibration"])
         cal_result = calibrate(cal_data, CalibrationSettings(latitude_deg=50.45, height_m=180.0))
         cal_file = output / "cal.json"
-        write_calibration(cal_file, cal_result.calibration())
+        with atomic_output(cal_file) as tmp:
+            write_calibration(tmp, cal_result.calibration())
         step(5)
         # the temperature model extends the multi-position calibration: one file
         warm_data = load_imu(paths["warm-up"])
         temp_result = tempcal(warm_data, static=read_calibration(cal_file),
                               static_json=read_calibration_json(cal_file))
-        write_calibration(cal_file, temp_result.to_json())
+        with atomic_output(cal_file) as tmp:
+            write_calibration(tmp, temp_result.to_json())
         cal = read_calibration(cal_file)
         step(6)
         # the same seed simulates the same unit: its calibration applies to all three sessions
         still_raw = load_imu(paths["still"])
         still = apply_calibration(still_raw, cal)
         drift_result = drift(still)
-        write_kalibr_yaml(output / "imu.yaml", drift_result.kalibr(), note="imucal demo")
+        with atomic_output(output / "imu.yaml") as tmp:
+            write_kalibr_yaml(tmp, drift_result.kalibr(), note="imucal demo")
         step(7)
         flight_raw = load_imu(paths["flight"])
         flight = apply_calibration(flight_raw, cal)
@@ -221,13 +259,15 @@ def demo_cmd(
         add_sections(rep, c2, "still-")
         add_sections(rep, c3, "flight-")
         html_path = output / "report.html"
-        write_html(html_path, rep)
+        with atomic_output(html_path) as tmp:
+            write_html(tmp, rep)
         csv_path = output / "flight_report.csv"
-        write_csv(csv_path, c3)
+        with atomic_output(csv_path) as tmp:
+            write_csv(tmp, c3)
         summary = output / "summary.csv"
-        write_summary(summary, summary_rows(c1, "calibration") + summary_rows(c_warm, "warm-up")
-                      + summary_rows(c2, "still")
-                      + summary_rows(c3, "flight"))
+        with atomic_output(summary) as tmp:
+            write_summary(tmp, summary_rows(c1, "calibration") + summary_rows(c_warm, "warm-up")
+                          + summary_rows(c2, "still") + summary_rows(c3, "flight"))
         step(len(steps))
     console.print(f"[bold]imucal demo[/] finished in {time.perf_counter() - t0:.1f} s:")
     console.print(f"  calibration: {len(cal_result.intervals)} poses, |a| − g residual "
