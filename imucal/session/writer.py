@@ -162,12 +162,12 @@ class SessionWriter:
         self._queue(TRUTH_CHANNEL, rec)
 
     def write_pose(self, pose: Pose, log_time_ns: int) -> None:
-        """Append a pose annotation (JSON message on the pose channel)."""
+        """Append a pose annotation (a CDR imucal_msgs/msg/Pose message on the pose channel)."""
         data = ss.encode_pose(pose.start_counter, pose.stop_counter, pose.pose, pose.label,
                               pose.expected_up)
         seq = self._counts.get(POSE_CHANNEL, 0)
-        head = struct.pack("<BQHIQQ", mr.OP_MESSAGE, 22 + len(data), POSE_CHANNEL, seq,
-                           log_time_ns, log_time_ns)
+        head = struct.pack("<BQHIQQ", mr.OP_MESSAGE, mr.MESSAGE_BODY_HEADER_SIZE + len(data),
+                           POSE_CHANNEL, seq, log_time_ns, log_time_ns)
         self._pending_poses.append(head + data)
         self._pose_times.append(int(log_time_ns))
         self._counts[POSE_CHANNEL] = seq + 1
@@ -254,7 +254,7 @@ class SessionWriter:
         seq0 = self._counts.get(channel, 0)
         n = len(rec)
         rec["opcode"] = mr.OP_MESSAGE
-        rec["length"] = rec.dtype.itemsize - 9
+        rec["length"] = rec.dtype.itemsize - mr.RECORD_HEADER_SIZE
         rec["channel_id"] = channel
         rec["sequence"] = np.arange(seq0, seq0 + n, dtype=np.uint64).astype(np.uint32)
         rec["log_time"] = log_time_ns
