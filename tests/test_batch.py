@@ -254,7 +254,9 @@ def test_a_dead_worker_is_retried_elsewhere_never_dropped(sessions, tmp_path):
     doc = run_batch("calibrate", [f], {}, BatchSettings(workers=1), task=_always_dies)
     row = doc["results"][0]
     assert doc["failed"] == 1 and not row["ok"]
-    assert "KilledWorker" in row["error"] and str(ALLOWED_FAILURES) in row["error"]
+    # the row says how often the file was retried (not a digit that happens to be in Dask's text)
+    assert "KilledWorker" in row["error"]
+    assert f"after {ALLOWED_FAILURES} retries on other workers" in row["error"]
 
 
 @pytest.mark.parametrize("command, scenario, args", [

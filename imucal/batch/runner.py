@@ -179,9 +179,11 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
                 try:
                     row = fut.result()
                 except Exception as exc:  # noqa: BLE001 - a dead worker, after Dask's retries
+                    killed = type(exc).__name__ == "KilledWorker"
+                    after = f" after {ALLOWED_FAILURES} retries on other workers" if killed else ""
                     row = {"file": jobs[i][0], "ok": False,
-                           "error": f"the task failed on the cluster: {type(exc).__name__}: "
-                                    f"{_one_line(exc)}",
+                           "error": f"the task failed on the cluster{after}: "
+                                    f"{type(exc).__name__}: {_one_line(exc)}",
                            "batch": {"board": {"id": f"file:{Path(jobs[i][0]).name}",
                                                "source": "file name"}, "warnings": []}}
                 rows[i] = row
