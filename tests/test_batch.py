@@ -281,3 +281,12 @@ def test_other_commands_rows_are_their_json(tmp_path, command, scenario, args):
     assert _strip(doc["results"][1]) == _unstamped(json.loads(single.stdout))
     key = "gyro_noise_density_x" if command == "drift" else "inclination_rmse_deg"
     assert all(key in doc["values"][str(f)] for f in files)
+
+
+def test_an_empty_input_is_not_the_current_folder(tmp_path):
+    """`imucal batch calibrate ""` once scanned the current folder recursively."""
+    (tmp_path / "junk.csv").write_text("not,a,recording\n")
+    r = _cli("batch", "calibrate", "", "--workers", "0", cwd=tmp_path)
+    assert r.returncode == 2, r.stdout
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "empty string" in lines[0] and "Traceback" not in r.stderr

@@ -64,6 +64,9 @@ def expand_inputs(patterns: Iterable[str | Path]) -> list[Path]:
 
     for pat in patterns:
         s = str(pat)
+        if not s.strip():  # Path("") is ".": an empty argument must not mean this folder
+            raise ImucalError("an input is an empty string: give sessions, logs, CSVs, folders or "
+                              "globs (use . for the current folder)")
         matches = sorted(glob.glob(s, recursive=True)) if glob.has_magic(s) else [s]
         if not matches:
             raise ImucalError(f"{s}: matches no file (check the pattern, or quote it so the "

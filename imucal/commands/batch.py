@@ -23,7 +23,7 @@ batch_app = typer.Typer(
     "expand) on a local Dask cluster or an existing Dask scheduler; one table (or --json "
     "document, -o summary.csv / summary.html) with the outliers across boards flagged.")
 
-Sessions = Annotated[list[Path], typer.Argument(
+Sessions = Annotated[list[str], typer.Argument(  # str: Typer would turn "" into "."
     help="Sessions, flight logs, CSVs, folders (searched recursively) or globs (quoted).",
     show_default=False)]
 Workers = Annotated[int | None, typer.Option(
@@ -78,7 +78,7 @@ def _batch_command(command: str):
     return run
 
 
-def _run(command: str, options: dict[str, Any], sessions: list[Path], workers: int | None,
+def _run(command: str, options: dict[str, Any], sessions: list[str], workers: int | None,
          scheduler: str | None, summary_output: Path | None, batch_json: bool,
          report_dir: Path | None = None) -> None:
     from imucal.batch.runner import BatchSettings, expand_inputs, report_paths
