@@ -442,7 +442,9 @@ def test_capture_never_replaces_a_recording(tmp_path, capsys):
     code, _, err = cli(capsys, *args)
     assert code == 2 and "already exists" in err and "--force" in err, err
     assert out.read_bytes() == first
-    code, _, err = cli(capsys, *args, "--force")
+    # another scenario, so the replacement differs from the first recording whatever the clock
+    # says (two sim captures started within one second are byte-identical: flaky in CI)
+    code, _, err = cli(capsys, *args, "--scenario", "flight", "--force")
     assert code == 0, err
     assert out.read_bytes() != first and read_session(out).samples > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.mcap"]
