@@ -3,6 +3,7 @@ astatism, fast kernels against their plain versions, and the fuse/sweep CLI cont
 
 import glob
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -244,8 +245,9 @@ def test_fuse_settings_are_validated_by_the_library():
 
 
 def test_quaternion_filter_kernel_equals_reference():
-    """The compiled loop and its plain Python twin, through rest, motion and a rejected rest
-    (a slow steady turn), from an alignment and without one, and with a fixed bias."""
+    """The compiled loop and its plain Python twin, through rest, motion, a rejected rest
+    (a slow steady turn) and the settling after that turn, from an alignment and without one,
+    and with a fixed bias."""
     from imucal.algo.attitude.quaternion_filter import (
         DEFAULT_QUATERNION,
         QuaternionCoefficients,
@@ -256,17 +258,18 @@ def test_quaternion_filter_kernel_equals_reference():
     )
 
     rng = np.random.default_rng(5)
-    n = 1500
+    n = 2000
     t = np.cumsum(rng.uniform(0.009, 0.011, n))
     g = rng.normal(0, 0.01, (n, 3)) + [0.01, -0.02, 0.005]
     g[500:1000] += np.sin(t[500:1000])[:, None] * [0.5, -0.3, 0.2]
-    g[1100:] += [0.0, 0.0, 0.15]  # steady, but turning: must fail the gate
+    g[1100:1500] += [0.0, 0.0, 0.15]  # steady, but turning: must fail the gate
+    g[1500:] += np.sin(t[1500:])[:, None] * [0.2, -0.1, 0.0]  # motion after the turn
     a = np.array([0.3, -0.2, 9.8]) + rng.normal(0, 0.05, (n, 3))
     a[500:1000] += rng.normal(0, 1.0, (500, 3))
-    a[1100:] *= 1.05  # a banked turn: |a| above g while turning about the vertical
+    a[1100:1500] *= 1.05  # a banked turn: |a| above g while turning about the vertical
     q0 = quat.normalize(np.array([1.0, 0.02, -0.01, 0.3]))
     temp = 25.0 + 3.0 * (1 - np.exp(-t / 5.0)) + rng.normal(0, 0.003, n)  # warming
-    s = DEFAULT_QUATERNION
+    s = replace(DEFAULT_QUATERNION, turn_settle_s=1.0)  # settles within the test
     c = QuaternionCoefficients.from_settings(s, t)
     for b0, s0, fixed in ((None, None, None), (np.array([0.01, -0.02, 0.005]), np.full(3, 1e-3),
                                                None),
@@ -280,8 +283,11 @@ def test_quaternion_filter_kernel_equals_reference():
         assert np.array_equal(fast.rest, ref.rest)
         assert np.array_equal(fast.turning, ref.turning)
         if fixed is None:  # rest at the start is used; the steady turn is not
-            assert fast.rest[:400].any() and not fast.rest[1100 + 200:].any()
-            assert fast.turning[1200:].all() and not fast.turning[:500].any()
+            assert fast.rest[:400].any() and not fast.rest[1100 + 200:1500].any()
+            assert fast.turning[1200:1500].all() and not fast.turning[:500].any()
+            # the turn's bias updates before it was confirmed are taken back
+            k0 = 1100 + int(np.argmax(fast.turning[1100:]))
+            assert np.array_equal(fast.bias[1490], fast.bias[k0 - 1])
 
 
 def test_bias_estimate_within_truth_on_a_flight(flight):
