@@ -41,6 +41,26 @@ def test_fast_kernel_equals_reference():
     assert np.allclose(fast, allan.oadev_reference(y, 50.0, ms), rtol=1e-12)
 
 
+@pytest.mark.parametrize("d", [1, 3, 6, 7])
+def test_compiled_sums_equal_plain_twin_to_the_last_bit(d):
+    y = np.random.default_rng(d).normal(size=(3000, d)) + 0.2
+    phase = allan.to_phase(y, 50.0)
+    ms = np.array([1, 2, 3, 7, 50, 700, 1499])
+    assert np.array_equal(allan._sums(phase, ms), allan._sums_reference(phase, ms))
+
+
+def test_columns_side_by_side_equal_each_array_alone():
+    rng = np.random.default_rng(5)
+    a, g = rng.normal(size=(9000, 3)) + 9.8, rng.normal(size=(9000, 3)) * 1e-3
+    ms = allan.tau_grid(9000, 100.0, "log")
+    both = allan.oadev([(a[:4000], g[:4000]), (a[4000:], g[4000:])], 100.0, ms)
+    for cols, x in ((slice(0, 3), a), (slice(3, 6), g)):
+        one = allan.oadev([x[:4000], x[4000:]], 100.0, ms)
+        part = both.columns(cols)
+        for f in ("adev", "edf", "ci_low", "ci_high"):
+            assert np.array_equal(getattr(part, f), getattr(one, f))
+
+
 def test_several_grids_in_one_pass_equal_separate_passes():
     y = np.random.default_rng(3).normal(size=(20_000, 3))
     a, b = allan.tau_grid(20_000, 100.0, "octave"), allan.tau_grid(20_000, 100.0, "log")

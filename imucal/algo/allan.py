@@ -6,8 +6,9 @@ Same definition as allantools' ``oadev(data_type='freq')`` (NIST SP 1065 eq. 11)
 over the N+1 phase points. Data with gaps are split into contiguous segments; each contributes
 its own terms and counts, so a gap neither poisons the result nor joins unrelated samples.
 
-``oadev_sums`` is the compiled kernel (one pass per τ, no temporaries, τ values in parallel);
-``oadev_reference`` is the plain numpy version kept equal to it by a test.
+``oadev_sums`` runs the compiled kernel (one pass per τ over all columns together, no
+temporaries, τ values in parallel); ``_sums_reference`` is its plain twin, kept equal to it to
+the last bit by a test, and ``oadev_reference`` the plain numpy ADEV as allantools computes it.
 """
 
 from __future__ import annotations
@@ -20,38 +21,127 @@ import numpy as np
 from imucal._numba import njit, prange
 
 
+@njit(cache=True, nogil=True)
+def _six(phase, m, c, out):
+    """out[c:c+6] = Σᵢ (x[i+2m] − 2x[i+m] + x[i])² of columns c … c+5, in one pass over the rows:
+    the six running sums are independent, so they overlap in the pipeline (a single sum waits
+    for its previous addition), and each row's values are read together."""
+    a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+    for i in range(phase.shape[0] - 2 * m):
+        p, q, r = phase[i], phase[i + m], phase[i + 2 * m]
+        v0 = r[c] - 2.0 * q[c] + p[c]
+        v1 = r[c + 1] - 2.0 * q[c + 1] + p[c + 1]
+        v2 = r[c + 2] - 2.0 * q[c + 2] + p[c + 2]
+        v3 = r[c + 3] - 2.0 * q[c + 3] + p[c + 3]
+        v4 = r[c + 4] - 2.0 * q[c + 4] + p[c + 4]
+        v5 = r[c + 5] - 2.0 * q[c + 5] + p[c + 5]
+        a0 += v0 * v0
+        a1 += v1 * v1
+        a2 += v2 * v2
+        a3 += v3 * v3
+        a4 += v4 * v4
+        a5 += v5 * v5
+    out[c], out[c + 1], out[c + 2] = a0, a1, a2
+    out[c + 3], out[c + 4], out[c + 5] = a3, a4, a5
+
+
+@njit(cache=True, nogil=True)
+def _three(phase, m, c, out):
+    """As :func:`_six` for columns c … c+2."""
+    a0 = a1 = a2 = 0.0
+    for i in range(phase.shape[0] - 2 * m):
+        p, q, r = phase[i], phase[i + m], phase[i + 2 * m]
+        v0 = r[c] - 2.0 * q[c] + p[c]
+        v1 = r[c + 1] - 2.0 * q[c + 1] + p[c + 1]
+        v2 = r[c + 2] - 2.0 * q[c + 2] + p[c + 2]
+        a0 += v0 * v0
+        a1 += v1 * v1
+        a2 += v2 * v2
+    out[c], out[c + 1], out[c + 2] = a0, a1, a2
+
+
+@njit(cache=True, nogil=True)
+def _one(phase, m, c, out):
+    """As :func:`_six` for column c alone."""
+    a = 0.0
+    for i in range(phase.shape[0] - 2 * m):
+        v = phase[i + 2 * m, c] - 2.0 * phase[i + m, c] + phase[i, c]
+        a += v * v
+    out[c] = a
+
+
 @njit(cache=True, parallel=True, nogil=True)
 def _sums(phase, ms):
-    """Σ (x[i+2m] − 2x[i+m] + x[i])² for each m (phase N×d); returns len(ms)×d."""
-    n, d = phase.shape
+    """Σ (x[i+2m] − 2x[i+m] + x[i])² for each m and column (phase N×d, C order); returns
+    len(ms)×d. τ values in parallel; per τ one pass over the rows for six columns at a time
+    (then three, then one). Every column's sum is added in order of i, as
+    :func:`_sums_reference` adds it: the results are the same to the last bit."""
+    d = phase.shape[1]
     out = np.zeros((ms.shape[0], d))
     for j in prange(ms.shape[0]):
         m = ms[j]
+        row = out[j]
+        c = 0
+        while c + 6 <= d:
+            _six(phase, m, c, row)
+            c += 6
+        while c + 3 <= d:
+            _three(phase, m, c, row)
+            c += 3
+        while c < d:
+            _one(phase, m, c, row)
+            c += 1
+    return out
+
+
+def _sums_reference(phase: np.ndarray, ms: np.ndarray) -> np.ndarray:
+    """:func:`_sums` in plain Python, one column and one τ at a time, each sum in order of i
+    (slow: for the test that keeps the kernel equal to it)."""
+    n, d = phase.shape
+    out = np.zeros((len(ms), d))
+    for j, m in enumerate(ms):
+        m = int(m)
         for c in range(d):
+            x = phase[:, c].tolist()
             acc = 0.0
             for i in range(n - 2 * m):
-                v = phase[i + 2 * m, c] - 2.0 * phase[i + m, c] + phase[i, c]
+                v = x[i + 2 * m] - 2.0 * x[i + m] + x[i]
                 acc += v * v
             out[j, c] = acc
     return out
 
 
-def to_phase(y: np.ndarray, rate: float) -> np.ndarray:
-    """[0, cumsum(y − mean)·τ₀] per column (allantools' frequency2phase)."""
-    y = np.asarray(y, dtype=np.float64)
-    if y.ndim == 1:
-        y = y[:, None]
-    phase = np.empty((len(y) + 1, y.shape[1]))
+Columns = np.ndarray | tuple[np.ndarray, ...]
+"""Rate data of one segment: an N×d (or N) array, or several N×dₖ arrays whose columns are
+taken side by side (e.g. (accel, gyro): all six axes in one pass, without stacking a copy)."""
+
+
+def _blocks(y: Columns) -> list[np.ndarray]:
+    out = []
+    for a in (y if isinstance(y, tuple) else (y,)):
+        a = np.asarray(a)
+        out.append(a[:, None] if a.ndim == 1 else a)
+    return out
+
+
+def to_phase(y: Columns, rate: float) -> np.ndarray:
+    """[0, cumsum(y − mean)·τ₀] per column (allantools' frequency2phase), float64, C order."""
+    blocks = _blocks(y)
+    phase = np.empty((len(blocks[0]) + 1, sum(b.shape[1] for b in blocks)))
     phase[0] = 0.0
     body = phase[1:]
-    body[:] = y  # in place from here: no temporary as large as the input
-    body -= y.mean(axis=0)
+    c = 0
+    for b in blocks:  # in place from here: no temporary as large as the input
+        part = body[:, c:c + b.shape[1]]
+        part[:] = b
+        part -= b.mean(axis=0, dtype=np.float64)
+        c += b.shape[1]
     np.cumsum(body, axis=0, out=body)
     body *= 1.0 / rate
     return phase
 
 
-def oadev_sums(y: np.ndarray, rate: float, ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def oadev_sums(y: Columns, rate: float, ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(Σv² per m and column, term count per m) for one contiguous segment of rate data."""
     phase = to_phase(y, rate)
     ms = np.asarray(ms, dtype=np.int64)
@@ -103,26 +193,32 @@ class AllanResult:
     ci_high: np.ndarray
     """T×d bounds of the 68.3 % confidence interval."""
 
+    def columns(self, cols: slice) -> AllanResult:
+        """The result for some of the columns (every column's figures are its own)."""
+        return AllanResult(self.tau, self.adev[:, cols], self.n_terms, self.edf[:, cols],
+                           self.ci_low[:, cols], self.ci_high[:, cols])
 
-def oadev(segments: list[np.ndarray], rate: float, ms: np.ndarray) -> AllanResult:
-    """Overlapping ADEV over contiguous ``segments`` (each N_k×d rate data)."""
+
+def oadev(segments: list[Columns], rate: float, ms: np.ndarray) -> AllanResult:
+    """Overlapping ADEV over contiguous ``segments`` (each N_k×d rate data, or a tuple of
+    arrays whose columns are taken side by side)."""
     return oadev_grids(segments, rate, [ms])[0]
 
 
-def oadev_grids(segments: list[np.ndarray], rate: float,
+def oadev_grids(segments: list[Columns], rate: float,
                 grids: list[np.ndarray]) -> list[AllanResult]:
     """The ADEV on several τ grids from one pass over the data: the sums are computed once
     for the union of the grids, and each grid gets its own result (its own local slopes,
     degrees of freedom and confidence intervals)."""
     union = np.unique(np.concatenate([np.asarray(g, np.int64) for g in grids]))
-    d = segments[0].shape[1] if segments[0].ndim == 2 else 1
+    d = sum(b.shape[1] for b in _blocks(segments[0]))
     total = np.zeros((len(union), d))
     count = np.zeros(len(union))
     for seg in segments:
         s, c = oadev_sums(seg, rate, union)
         total += s
         count += c
-    n_total = sum(len(s) for s in segments)
+    n_total = sum(len(_blocks(s)[0]) for s in segments)
     out = []
     for g in grids:
         idx = np.searchsorted(union, np.asarray(g, np.int64))
