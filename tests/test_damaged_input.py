@@ -75,6 +75,29 @@ def test_output_path_and_option_errors_come_before_load_warnings(tmp_path):
     assert proc.returncode == 2 and not (tmp_path / "x.csv").exists()
 
 
+@pytest.mark.parametrize("args", [
+    ("fuse", "-o", "att.csv"), ("calibrate", "-o", "cal.json"), ("drift", "--kalibr", "imu.yaml"),
+    ("tempcal", "-o", "cal.json"), ("report", "-o", "r.html")])
+def test_missing_output_folder_is_refused_before_the_input_is_read(tmp_path, args):
+    # test.BIN warns when it is read (a cut-short record): the folder error must be the only line
+    command, option, name = args
+    out = tmp_path / "nodir" / name
+    proc = run_cli(command, FLIGHT / "test.BIN", option, out, check=False)
+    assert_one_line_error(proc, f"{option} {out}", "does not exist", "create it")
+    assert proc.returncode == 2 and not out.parent.exists()
+
+
+def test_fuse_and_sweep_json_carry_the_input_warnings(tmp_path):
+    path = _crc_damaged(tmp_path)
+    for args in (("fuse", path, "--json"), ("sweep", path, "--json")):
+        warnings = json.loads(run_cli(*args).stdout)["warnings"]
+        assert len(warnings) == 1 and "damaged" in warnings[0] and "imucal repair" in warnings[0]
+    # a flight log's damage too: what stderr said, --json says
+    proc = run_cli("fuse", FLIGHT / "test.BIN", "--json")
+    warnings = json.loads(proc.stdout)["warnings"]
+    assert warnings and all(w.startswith("test.BIN: ") and w in proc.stderr for w in warnings)
+
+
 def _csv(tmp_path, name: str, header: str, rows: list[str]):
     path = tmp_path / name
     path.write_text(header + "\n" + "\n".join(rows) + "\n")

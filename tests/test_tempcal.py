@@ -226,6 +226,21 @@ def test_tempcal_alone_json_and_files(warm, tmp_path):
     assert np.all(np.abs(g.mean(axis=0)) < earth + np.radians(0.005))
 
 
+def test_json_warnings_name_a_damaged_input_then_the_fit(warm, tmp_path):
+    cut = tmp_path / "cut.mcap"
+    raw = warm.read_bytes()
+    cut.write_bytes(raw[: len(raw) * 3 // 4])
+    proc = run_cli("tempcal", cut, "-o", tmp_path / "t.json", "--json")
+    obj = json.loads(proc.stdout)
+    assert "cut short" in obj["warnings"][0] and "imucal repair" in obj["warnings"][0]
+    assert obj["warnings"][0] in proc.stderr
+    assert obj["warnings"][1:] == obj["temperature_model"].get("warnings", [])
+    # the calibration file keeps the fit's warnings only: the damage is the input's, not the fit's
+    written = json.loads((tmp_path / "t.json").read_text())
+    assert "warnings" not in written
+    assert written["temperature_model"].get("warnings", []) == obj["warnings"][1:]
+
+
 # ------------------------------------------------------------------ --calibration everywhere
 def test_export_calibration_writes_corrected_samples(exported, held_out, tmp_path):
     paths, _ = exported

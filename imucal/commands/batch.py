@@ -83,7 +83,7 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
          report_dir: Path | None = None) -> None:
     from imucal.batch.runner import BatchSettings, expand_inputs, report_paths
     from imucal.batch.summary import summarise
-    from imucal.io.output import check_outputs
+    from imucal.io.output import check_output_folders, check_outputs
 
     settings = BatchSettings(workers=workers, scheduler_address=scheduler)
     if summary_output is not None and summary_output.suffix.lower() not in (".csv", ".html",
@@ -96,7 +96,8 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         assert report_dir is not None
         reports = report_paths(files, report_dir)
         check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in reports}},
-                      inputs)
+                      inputs, folders=False)  # the report folder is made just below
+        check_output_folders({"-o": summary_output})
         report_dir.mkdir(parents=True, exist_ok=True)
     else:
         check_outputs({"-o": summary_output}, inputs)

@@ -107,32 +107,31 @@ def load_input_and_session(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: 
     data, session = load_imu_and_session(
         path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range),
         SourceSelection(imu=imu, topic=topic))
-    if data.log_info is not None:
-        for note in data.log_info["warnings"]:
-            warn(f"{path.name}: {note}")
-    for note in data.load_warnings:  # a damaged session: truncated, chunks skipped (already
-        warn(note)                   # prefixed with the file's name)
+    if data.log_info is not None:  # a flight log's damage, named like a session's
+        data.load_warnings[:0] = [f"{path.name}: {note}" for note in data.log_info["warnings"]]
+    cal = None
     if calibration is not None:
-        from imucal.io.calibration_file import (
-            apply_calibration,
-            read_calibration,
-            temperature_warning,
-        )
+        from imucal.io.calibration_file import read_calibration, temperature_warning
 
         cal = read_calibration(calibration)
         w = temperature_warning(data, cal)
         if w:
-            warn(w)
+            data.load_warnings.append(w)
+    for note in data.load_warnings:  # damage (already prefixed with the file's name), the
+        warn(note)                   # calibration used outside its temperatures
+    if cal is not None:
+        from imucal.io.calibration_file import apply_calibration
+
         return apply_calibration(data, cal), session
     return data, session
 
 
-def with_load_warnings(obj: dict, data: ImuData) -> dict:
-    """``obj`` with the loader's damage warnings (a truncated or damaged session) first in its
-    "warnings" list: what stderr said, for --json readers too."""
-    if not data.load_warnings:
-        return obj
-    return {**obj, "warnings": [*data.load_warnings, *obj.get("warnings", [])]}
+def with_load_warnings(obj: dict, data: ImuData | None) -> dict:
+    """``obj`` with the input's warnings (a truncated or damaged session or log, a calibration
+    used outside its temperatures; ``data`` None: none) first in its "warnings" list, which it
+    then always has: what stderr said, for --json readers too."""
+    loaded = data.load_warnings if data is not None else []
+    return {**obj, "warnings": [*loaded, *obj.get("warnings", [])]}
 
 
 def print_json(obj) -> None:

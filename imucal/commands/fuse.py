@@ -31,6 +31,7 @@ from imucal.commands.common import (
     load_reference,
     print_json,
     warn,
+    with_load_warnings,
 )
 
 Method = Annotated[FuseMethod, typer.Option(
@@ -123,7 +124,7 @@ def fuse_cmd(
         "notes": result.notes,
     }
     if json_out:
-        print_json(obj)
+        print_json(with_load_warnings(obj, data))
         return
     for n in result.notes:
         console.print(f"  note: {escape(str(n))}")
@@ -216,7 +217,7 @@ def sweep_cmd(
     if res.equivalent_time_constant_s is not None:
         obj["equivalent_time_constant_s"] = finite
     if json_out:
-        print_json(obj)
+        print_json(with_load_warnings(obj, data))
         return
     against = "against ground truth" if q_true is not None else "reference-free score"
     t = Table(title=f"{escape(data.name)}: {name} sweep ({against})", title_justify="left")

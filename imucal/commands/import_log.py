@@ -42,16 +42,10 @@ def import_cmd(
     (FRD logs converted as x, −y, −z), stored as counts at the finest MPU-6050 ranges that hold
     them (the largest rounding error is printed). --ros-imu adds the standard
     sensor_msgs/msg/Imu channel /imu/data for ROS tools."""
-    from imucal.io.output import (
-        atomic_output,
-        check_output_folders,
-        check_outputs,
-        refuse_existing,
-    )
+    from imucal.io.output import atomic_output, check_outputs, refuse_existing
     from imucal.logs.import_session import import_log
 
-    check_outputs({"-o": output}, [log])
-    check_output_folders({"-o": output})  # before the log is read: the error is the only line
+    check_outputs({"-o": output}, [log])  # before the log is read: the error is the only line
     refuse_existing("-o", output, force)
     data = load_input(log, imu=imu, topic=topic)
     if data.log_info is None:

@@ -25,6 +25,7 @@ from imucal.commands.common import (
     load_input,
     print_json,
     warn,
+    with_load_warnings,
 )
 from imucal.errors import ImucalError
 
@@ -133,6 +134,7 @@ def tempcal_cmd(
                                    f"{session.name} TCLR I={inst}", settings, static,
                                    static_json)
         log_accel_id = log_gyro_id = None
+        data = None  # the TCLR records are the input: no samples loaded
     else:
         data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, imu=imu,
                           topic=topic)
@@ -165,7 +167,8 @@ def tempcal_cmd(
     if json_out:
         if result.truth is not None:
             obj["truth_max_error"] = result.truth
-        print_json(obj)
+        # "warnings": what stderr said (the input's, then the fit's; the file keeps the fit's)
+        print_json(with_load_warnings({**obj, "warnings": list(result.warnings)}, data))
         return
     _print(result)
     written = [str(p) for p in (output, ardupilot, px4) if p is not None]

@@ -58,8 +58,10 @@ class ImuData:
     log_info: dict | None = None
     """What a flight log / bag held and which source was read (imucal.logs.common.LogInfo)."""
     load_warnings: list[str] = field(default_factory=list)
-    """Damage the loader found in a session file (truncation, skipped chunks, how many samples
-    were recovered), one line each: commands print them once on stderr and in --json."""
+    """What is wrong with the input, one line each: damage the loader found in a session file
+    (truncation, skipped chunks, how many samples were recovered) or a flight log, and a
+    calibration applied outside its temperatures; commands print them once on stderr and in
+    --json "warnings"."""
 
     @property
     def n(self) -> int:

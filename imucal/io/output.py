@@ -43,9 +43,11 @@ def same_file(a: str | Path, b: str | Path) -> bool:
 
 
 def check_outputs(outputs: Mapping[str, str | Path | None],
-                  inputs: Iterable[str | Path | None]) -> None:
+                  inputs: Iterable[str | Path | None], *, folders: bool = True) -> None:
     """Refuse outputs that are inputs, or that are each other (``outputs``: option name → path;
-    ``None`` entries are skipped). Raises ImucalError naming both and the fix."""
+    ``None`` entries are skipped), and — with ``folders`` — outputs whose folder does not exist
+    (:func:`check_output_folders`). Called before any input is read, so the error is the only
+    thing printed. Raises ImucalError naming the problem and the fix."""
     ins = [Path(p) for p in inputs if p is not None]
     outs = [(name, Path(p)) for name, p in outputs.items() if p is not None]
     for name, out in outs:
@@ -62,6 +64,8 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
                 raise ImucalError(
                     f"{name} {out} and {other_name} {other} are the same file; give them "
                     "different names (nothing was written)")
+    if folders:
+        check_output_folders(outputs)
 
 
 def check_output_folders(outputs: Mapping[str, str | Path | None]) -> None:
