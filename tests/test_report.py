@@ -7,7 +7,6 @@ import os
 import re
 import shutil
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -25,14 +24,11 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    t0 = time.perf_counter()
-    proc = run_cli("demo", "-o", out)
-    return out, proc, time.perf_counter() - t0
+    return out, run_cli("demo", "-o", out)
 
 
-def test_demo_writes_everything_quickly(demo):
-    out, proc, seconds = demo
-    assert seconds < 60
+def test_demo_writes_everything(demo):  # its time: bench/bench_startup.py (not a timed test)
+    out, proc = demo
     for name in ("report.html", "flight_report.csv", "summary.csv", "cal.json", "imu.yaml",
                  "calibration.mcap", "warm-up.mcap", "still.mcap", "flight.mcap"):
         assert (out / name).exists(), name
