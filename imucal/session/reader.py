@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import json
 import struct
+import threading
 import warnings
 import zlib
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -50,7 +52,10 @@ ChunkItem = tuple["int | None", Any]
 class _Sink:
     """Collects one fixed-size channel's fields. With a capacity (from the summary, or an upper
     bound from the chunk sizes) the fields are copied once, straight from the decompressed
-    chunk into the output arrays; past it, or without one, in compact parts."""
+    chunk into the output arrays: :meth:`reserve` hands out the destination rows in file order
+    (on the main thread) and :meth:`copy` fills them (on the worker thread that decompressed the
+    chunk, while it is still in that core's cache). Past the capacity, or without one, the
+    fields go into compact parts (:meth:`add`)."""
 
     def __init__(self, spec: FieldSpec, capacity: int | None):
         self.spec = spec
@@ -58,23 +63,42 @@ class _Sink:
         self.parts: list[dict[str, np.ndarray]] = []
         """The compact parts (used once ``arrays`` is None)."""
         self.arrays: dict[str, np.ndarray] | None = None
+        self._bytes: dict[str, np.ndarray] = {}
+        """Each output array seen as one opaque item per row (see :func:`_row_bytes`)."""
         if capacity:
             self.arrays = {k: np.empty((capacity, *shape), dt) for k, (dt, shape) in spec.items()}
+            self._bytes = {k: _row_bytes(a) for k, a in self.arrays.items()}
+
+    def reserve(self, k: int) -> int | None:
+        """The first of ``k`` output rows for the next run of records, or None when the run
+        does not fit the preallocated arrays (then it must be :meth:`add`-ed)."""
+        if self.arrays is None or self.n + k > len(self.arrays["log_time"]):
+            return None
+        start = self.n
+        self.n += k
+        return start
+
+    def copy(self, records: np.ndarray, start: int) -> None:
+        """Copy a run of records' fields into the rows :meth:`reserve` returned. Each field is
+        moved as one opaque item per record (a plain strided copy that releases the GIL)."""
+        payload = records["payload"]
+        stop = start + len(records)
+        for f, dst in self._bytes.items():
+            dst[start:stop] = _row_bytes(records[f] if f == "log_time" else payload[f])
 
     def add(self, records: np.ndarray) -> None:
-        """Append a run of whole records (a view into a decompressed chunk)."""
-        k = len(records)
-        if self.arrays is not None and self.n + k > len(self.arrays["log_time"]):
+        """Append a run of whole records (a view into a decompressed chunk), on the main thread."""
+        start = self.reserve(len(records))
+        if start is not None:
+            self.copy(records, start)
+            return
+        if self.arrays is not None:
             # The capacity was too small: keep what we have as the first part, go on in parts.
             self.parts = [{f: a[: self.n] for f, a in self.arrays.items()}]
             self.arrays = None
-        payload = records["payload"]
-        if self.arrays is not None:
-            for f, a in self.arrays.items():
-                a[self.n : self.n + k] = records[f] if f == "log_time" else payload[f]
-        else:
-            self.parts.append(extract_fields(records, self.spec))
-        self.n += k
+            self._bytes = {}
+        self.parts.append(extract_fields(records, self.spec))
+        self.n += len(records)
 
     def result(self) -> dict[str, np.ndarray]:
         if self.arrays is not None:
@@ -82,6 +106,35 @@ class _Sink:
         if not self.parts:
             return {f: np.empty((0, *shape), dt) for f, (dt, shape) in self.spec.items()}
         return {f: np.concatenate([p[f] for p in self.parts]) for f in self.spec}
+
+
+def _row_bytes(a: np.ndarray) -> np.ndarray:
+    """A 1-D view of ``a`` (1-D, or 2-D with contiguous rows, such as a record field of shape
+    (7,)) with one opaque ``V`` item per row: copying it moves each row's bytes at once, where a
+    copy of the (N, 7) int16 view moves 7 unaligned int16 per record."""
+    if a.ndim == 1:
+        return a.view(f"V{a.dtype.itemsize}")
+    return a.view(f"V{a.shape[1] * a.dtype.itemsize}")[:, 0]
+
+
+class _ChunkJob:
+    """One chunk on its way through a worker thread: decompressed, checked and parsed
+    (``parsed`` is set), then, once the main thread has given each run its output rows
+    (``targets``, ``ready`` is set), its fields copied there."""
+
+    __slots__ = ("parsed", "ready", "items", "data", "error", "targets")
+
+    def __init__(self) -> None:
+        self.parsed = threading.Event()
+        self.ready = threading.Event()
+        self.items: list[ChunkItem] | None = None
+        self.data: bytes = b""
+        self.error: BaseException | None = None
+        self.targets: list[tuple[_Sink, int] | None] = []
+
+    def release(self, targets: list[tuple[_Sink, int] | None]) -> None:
+        self.targets = targets
+        self.ready.set()
 
 
 # Opcodes that may stand at the top level of a data section (the spec's order: header, then
@@ -338,16 +391,28 @@ class _Reader:
             except (ValueError, TypeError, KeyError, struct.error, UnicodeDecodeError):
                 self.notes.append("a damaged pose annotation was skipped")
 
-    def prepare_chunk(self, body: int, length: int, specs: ChannelSpecs,
-                      ) -> tuple[list[ChunkItem] | None, bytes]:
-        """Read, decompress, check and parse one chunk on a worker thread (pread, the codecs,
-        the CRC and numpy drop the GIL). Returns (items or None, data) — None when the chunk
-        defines schemas or channels and must be walked in order on the main thread."""
-        data = self.decompress_chunk(body, length)
-        return parse_chunk_records(data, specs), data
+    def run_chunk(self, job: _ChunkJob, body: int, length: int, specs: ChannelSpecs) -> None:
+        """A worker thread's part of one chunk: read, decompress, check and parse it (pread, the
+        codecs, the CRC and numpy drop the GIL), then wait for the main thread to place its runs
+        in the output and copy them there. ``job.items`` is None when the chunk defines schemas
+        or channels and must be walked in order on the main thread."""
+        try:
+            job.data = self.decompress_chunk(body, length)
+            job.items = parse_chunk_records(job.data, specs)
+        except BaseException as exc:  # handed to the main thread, which judges it
+            job.error = exc
+            job.parsed.set()
+            return
+        job.parsed.set()
+        if job.items is None:
+            return
+        job.ready.wait()
+        for (_cid, run), target in zip(job.items, job.targets, strict=False):  # [] on error
+            if target is not None:
+                target[0].copy(run, target[1])
 
     def decompress_chunk(self, body: int, length: int) -> bytes:
-        ch = mr.parse_chunk(self.buf.read(body, length))
+        ch = mr.parse_chunk(memoryview(self.buf.read(body, length)))  # no copy of the data
         try:
             data = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
         except ValueError as exc:
@@ -370,6 +435,24 @@ class _Reader:
                 self.on_message_bytes(value, _HEAD, len(value) - _HEAD)
             else:
                 self.fixed[cid][1].add(value)
+
+    def place(self, items: list[ChunkItem]) -> list[tuple[_Sink, int] | None]:
+        """Give each run of fixed-size records its output rows, in file order (the copy is left
+        to the worker thread); other messages, and runs past a sink's capacity, are handled here."""
+        targets: list[tuple[_Sink, int] | None] = []
+        for cid, value in items:
+            target = None
+            if cid is None:
+                self.on_message_bytes(value, _HEAD, len(value) - _HEAD)
+            else:
+                sink = self.fixed[cid][1]
+                start = sink.reserve(len(value))
+                if start is None:
+                    sink.add(value)
+                else:
+                    target = (sink, start)
+            targets.append(target)
+        return targets
 
     def read(self) -> None:
         summary_start, indexed = self.read_summary()
@@ -397,42 +480,65 @@ class _Reader:
         return int(mr._U64.unpack_from(self.buf.read(body + 16, 8), 0)[0])
 
     def process(self, items: list[tuple[int, int, int]]) -> None:
+        """Handle the top-level records in file order. Chunks go through the worker threads
+        (:meth:`run_chunk`), up to ``_AHEAD`` ahead of the one the main thread is placing; the
+        main thread only judges each chunk, places its runs and handles the small records."""
         buf = self.buf
         chunks = [(body, length) for op, body, length in items if op == mr.OP_CHUNK]
-        pending: dict[int, Future] = {}
+        jobs: dict[int, tuple[_ChunkJob, Future]] = {}
+        copying: deque[Future] = deque()
         next_chunk = 0
         done_chunk = 0
         with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
-            for op, body, length in items:
-                pos = body - _HEAD
-                try:
-                    if op == mr.OP_CHUNK:
-                        while next_chunk < len(chunks) and next_chunk < done_chunk + _AHEAD:
-                            b, n = chunks[next_chunk]
-                            pending[next_chunk] = pool.submit(self.prepare_chunk, b, n,
-                                                              self.specs())
-                            next_chunk += 1
-                        future = pending.pop(done_chunk)
-                        done_chunk += 1
-                        parsed, data = future.result()
-                        if parsed is None:
-                            parsed = parse_chunk_records(data, self.specs(), self)
-                        self.apply(parsed or [])
-                    elif op == mr.OP_MESSAGE:
-                        self.on_message_bytes(buf.read(pos, length + _HEAD), _HEAD, length)
-                    elif op == mr.OP_SCHEMA:
-                        self.on_schema(buf.read(body, length))
-                    elif op == mr.OP_CHANNEL:
-                        self.on_channel(buf.read(body, length))
-                    elif op == mr.OP_METADATA:
-                        name, values = mr.parse_metadata(buf.read(body, length))
-                        self.metadata[name] = values
-                except _Corrupt as c:
-                    self.damaged.append((pos, length + _HEAD, str(c)))
-                except (struct.error, ValueError, UnicodeDecodeError, KeyError, TypeError) as exc:
-                    self.damaged.append((pos, length + _HEAD, f"malformed ({type(exc).__name__})"))
-            for f in pending.values():
-                f.cancel()
+            try:
+                for op, body, length in items:
+                    pos = body - _HEAD
+                    try:
+                        if op == mr.OP_CHUNK:
+                            while next_chunk < len(chunks) and next_chunk < done_chunk + _AHEAD:
+                                b, n = chunks[next_chunk]
+                                job = _ChunkJob()
+                                jobs[next_chunk] = (job, pool.submit(self.run_chunk, job, b, n,
+                                                                     self.specs()))
+                                next_chunk += 1
+                            job, future = jobs.pop(done_chunk)
+                            done_chunk += 1
+                            job.parsed.wait()
+                            copying.append(future)
+                            targets: list[tuple[_Sink, int] | None] = []
+                            try:
+                                if job.error is not None:
+                                    raise job.error
+                                if job.items is None:
+                                    self.apply(parse_chunk_records(job.data, self.specs(), self)
+                                               or [])
+                                else:
+                                    targets = self.place(job.items)
+                            finally:
+                                job.release(targets)
+                            while copying and copying[0].done():
+                                copying.popleft().result()
+                        elif op == mr.OP_MESSAGE:
+                            self.on_message_bytes(buf.read(pos, length + _HEAD), _HEAD, length)
+                        elif op == mr.OP_SCHEMA:
+                            self.on_schema(buf.read(body, length))
+                        elif op == mr.OP_CHANNEL:
+                            self.on_channel(buf.read(body, length))
+                        elif op == mr.OP_METADATA:
+                            name, values = mr.parse_metadata(buf.read(body, length))
+                            self.metadata[name] = values
+                    except _Corrupt as c:
+                        self.damaged.append((pos, length + _HEAD, str(c)))
+                    except (struct.error, ValueError, UnicodeDecodeError, KeyError,
+                            TypeError) as exc:
+                        self.damaged.append((pos, length + _HEAD,
+                                             f"malformed ({type(exc).__name__})"))
+                for f in copying:
+                    f.result()
+            finally:  # on an error, no worker may stay waiting for its rows
+                for job, future in jobs.values():
+                    future.cancel()
+                    job.release([])
 
     # ------------------------------------------------------------------ the verdict
     @property
