@@ -26,11 +26,24 @@ SAMPLES = ROOT / "sample_logs"
 ULOG = ROOT.parent / "shared" / "data" / "flight_logs" / "sample_log_small.ulg"
 
 
+# as installed: pip writes every module's bytecode at install; a shell that sets
+# PYTHONDONTWRITEBYTECODE (as some CI and sandboxes do) would have every run of a source tree
+# recompile imucal's modules (≈ 0.2 s), which no installed user pays
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def wall(cmd: list[str], env: dict | None = None) -> float:
     t0 = time.perf_counter()
     subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True,
-                   env=env)
+                   env=env or ENV)
     return time.perf_counter() - t0
+
+
+def load() -> str:
+    try:
+        return "load average " + " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "load average unknown"
 
 
 def main() -> None:
@@ -65,7 +78,7 @@ def main() -> None:
         bare = min(times["bare python -c 'import numpy'"])
         targets = {"info": 0.4, "fuse": 0.8, "calibrate": 0.8}
         print(f"best / median of {a.repeat} interleaved runs (loaded machine: absolute times "
-              "indicative)")
+              f"indicative; {load()})")
         for k, ts in times.items():
             target = targets.get(k.split()[0])
             print(f"  {k:32s} {min(ts):5.2f} / {statistics.median(ts):5.2f} s  "
@@ -73,11 +86,11 @@ def main() -> None:
         if a.skip_demo:
             return
         cache = work / "numba-cache"
-        env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+        env = {**ENV, "NUMBA_CACHE_DIR": str(cache)}
         first = wall([py, "-m", "imucal", "demo", "-o", str(work / "d1")], env)
         warm = wall([py, "-m", "imucal", "demo", "-o", str(work / "d2")], env)
         print(f"  demo first run (empty numba cache) {first:6.2f} s, warm {warm:6.2f} s: "
-              f"{first / warm:.2f}×  (target ≤ 1.3)")
+              f"{first / warm:.2f}×  (target ≤ 1.3; {load()})")
 
 
 if __name__ == "__main__":

@@ -12,16 +12,33 @@ import typer
 from imucal import __version__
 from imucal.errors import ImucalError
 
-app = typer.Typer(
-    name="imucal",
-    help="Record, calibrate and characterise MPU-6050 accelerometer + gyroscope sensors, and "
-    "reconstruct attitude from the logs. Start with `imucal simulate flight -o flight.mcap` "
-    "and `imucal info flight.mcap` if you have no hardware at hand.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
-)
+HELP = ("Record, calibrate and characterise MPU-6050 accelerometer + gyroscope sensors, and "
+        "reconstruct attitude from the logs. Start with `imucal simulate flight -o flight.mcap` "
+        "and `imucal info flight.mcap` if you have no hardware at hand.")
+
+COMMANDS: dict[str, str] = {
+    "capture": "capture",
+    "simulate": "simulate",
+    "import": "import_log",
+    "info": "info",
+    "calibrate": "calibrate",
+    "tempcal": "tempcal",
+    "drift": "drift",
+    "fuse": "fuse",
+    "sweep": "fuse",
+    "report": "report",
+    "demo": "report",
+    "export": "export",
+    "repair": "repair",
+    "replay": "replay",
+    "batch": "batch",
+}
+"""Every command and the module of ``imucal.commands`` that registers it, in the order
+``imucal --help`` lists them. A run imports only the invoked command's module (issue 19 item 3:
+the others' imports and Typer's work on their options cost ≈ 0.1 s); ``--help``, no command or
+an unknown one registers them all."""
+
+_MODULES = tuple(dict.fromkeys(COMMANDS.values()))
 
 
 def _version(value: bool) -> None:
@@ -30,7 +47,6 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
-@app.callback()
 def _root(
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
                                  help="Show the version and exit."),
@@ -38,29 +54,34 @@ def _root(
     """imucal: MPU-6050 calibration, noise and attitude toolkit."""
 
 
-def _register() -> None:
-    from imucal.commands import (
-        batch,
-        calibrate,
-        capture,
-        drift,
-        export,
-        fuse,
-        import_log,
-        info,
-        repair,
-        replay,
-        report,
-        simulate,
-        tempcal,
+def build_app(modules: tuple[str, ...] = _MODULES) -> typer.Typer:
+    """The Typer app with the commands of ``modules`` (default: all)."""
+    import importlib
+
+    application = typer.Typer(
+        name="imucal",
+        help=HELP,
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        context_settings={"help_option_names": ["-h", "--help"]},
     )
+    application.callback()(_root)
+    for name in modules:
+        importlib.import_module(f"imucal.commands.{name}").register(application)
+    _unwrap_help(application)
+    return application
 
-    for module in (capture, simulate, import_log, info, calibrate, tempcal, drift, fuse, report,
-                   export, repair, replay, batch):
-        module.register(app)
 
-
-_register()
+def modules_for(args: list[str]) -> tuple[str, ...]:
+    """The command modules a run with these arguments needs: the invoked command's, or all
+    of them for help at the top, no command or a name that is not a command."""
+    for arg in args:
+        if arg in ("-h", "--help"):
+            return _MODULES
+        if not arg.startswith("-"):
+            return (COMMANDS[arg],) if arg in COMMANDS else _MODULES
+    return _MODULES
 
 
 def _paragraphs(text: str) -> str:
@@ -69,8 +90,8 @@ def _paragraphs(text: str) -> str:
     return "\n\n".join(" ".join(p.split()) for p in inspect.cleandoc(text).split("\n\n"))
 
 
-def _unwrap_help() -> None:
-    for info in app.registered_commands:
+def _unwrap_help(application: typer.Typer) -> None:
+    for info in application.registered_commands:
         text = info.help or (info.callback.__doc__ if info.callback else None)
         if text:
             info.help = _paragraphs(text)
@@ -93,8 +114,19 @@ def _flags_without_a_value() -> None:
     option.display_type_rich = display_type_rich
 
 
-_unwrap_help()
 _flags_without_a_value()
+
+_full_app: typer.Typer | None = None
+
+
+def __getattr__(name: str) -> Any:
+    """``imucal.cli.app``: the app with every command (built on first use)."""
+    global _full_app
+    if name == "app":
+        if _full_app is None:
+            _full_app = build_app()
+        return _full_app
+    raise AttributeError(name)
 
 
 def _one_line(text: object) -> str:
@@ -132,7 +164,8 @@ def main() -> None:
     if not debug:
         warnings.showwarning = _show_warning
     try:
-        rv = app(standalone_mode=False, prog_name="imucal")
+        rv = build_app(modules_for(sys.argv[1:]))(standalone_mode=False,
+                                                  prog_name="imucal")
         sys.exit(rv if isinstance(rv, int) else 0)
     except click.NoArgsIsHelpError as exc:
         exc.show()

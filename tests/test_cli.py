@@ -261,3 +261,31 @@ def test_multi_model_6_on_the_six_axis_poses_gives_advice_the_file_does_not_alre
                    "--model", "6", check=False)
     assert_one_line_error(proc, "exactly the six axis up/down poses", "--method six")
     assert "each axis once pointing up and once down" not in proc.stderr
+
+
+def test_a_command_loads_only_its_own_module():
+    """A run registers only the invoked command's module (issue 19 item 3: the others' imports
+    cost start-up time); the table it goes by lists exactly the commands the modules register,
+    and help at the top still lists every command."""
+    import subprocess
+    import sys
+
+    from imucal.cli import COMMANDS, app, modules_for
+
+    registered = ({c.name for c in app.registered_commands}
+                  | {g.name for g in app.registered_groups})
+    assert registered == set(COMMANDS)
+    assert modules_for(["info", "x.mcap", "--json"]) == ("info",)
+    assert modules_for(["sweep", "--help"]) == ("fuse",)
+    assert len(modules_for(["--help"])) == len(modules_for(["nosuch"])) == len(set(COMMANDS.values()))
+    top = run_cli("--help").stdout
+    assert all(name in top for name in COMMANDS)
+    code = ("import sys; sys.argv = ['imucal', 'info', sys.argv[1], '--json']\n"
+            "from imucal.cli import main\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in sys.modules if m.startswith('imucal.commands.')),"
+            " file=sys.stderr)")
+    proc = subprocess.run([sys.executable, "-c", code, str(ROOT / "sample_logs" / "flight.mcap")],
+                          capture_output=True, text=True, timeout=300, check=True)
+    assert json.loads(proc.stdout)["samples"] > 0
+    assert proc.stderr.strip().splitlines()[-1] == "['imucal.commands.common', 'imucal.commands.info']"
