@@ -138,6 +138,13 @@ def test_external_scheduler_equals_serial(sessions, serial_doc, tmp_path):
         assert len(doc["results"]) == 4
         for x in doc["results"]:
             assert _strip(x) == serial[Path(x["file"]).name]
+        from imucal.batch.malloc import is_glibc, malloc_state
+
+        if is_glibc():  # `dask worker` sets MALLOC_TRIM_THRESHOLD_; the task undid it
+            with Client(addr, timeout="5s") as c:
+                env = c.run(lambda: __import__("os").environ.get("MALLOC_TRIM_THRESHOLD_"))
+                assert list(env.values()) == ["65536"]
+                assert list(c.run(malloc_state).values()) == ["restored"]
     finally:
         for p in reversed(procs):
             p.terminate()

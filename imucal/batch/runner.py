@@ -26,6 +26,18 @@ ALLOWED_FAILURES = 3
 """How often a task may be on a worker that died before Dask gives up on it (Dask's
 ``distributed.scheduler.allowed-failures``); the file then becomes an error row."""
 
+LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+    # Dask's nanny starts each worker with MALLOC_TRIM_THRESHOLD_=65536, which switches glibc's
+    # dynamic mmap threshold off: every large numpy temporary becomes a fresh mmap and its page
+    # faults, and a task runs 1.5-2x slower than in a plain process (imucal/batch/malloc.py).
+    # None drops the variable from what the nanny sets (distributed/nanny.py,
+    # _get_env_variables: "unsetting a variable in a config override by setting its value to
+    # None"); OMP/MKL/OPENBLAS_NUM_THREADS=1 stay (a task runs on one thread anyway).
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+}
+"""Dask settings of the local clusters imucal starts (docs/batch.md "Speed")."""
+
 
 @dataclass(frozen=True)
 class BatchSettings:
@@ -151,7 +163,7 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
     from distributed import Client, as_completed
 
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
-        cluster = None
+        cluster: Any = None
         if settings.scheduler_address is not None:
             try:
                 client = Client(settings.scheduler_address, timeout="10s")
@@ -161,11 +173,8 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
                                   "`dask scheduler` (docs/batch.md)") from None
             where: dict[str, Any] = {"kind": "scheduler", "address": settings.scheduler_address}
         else:
-            from distributed import LocalCluster
-
             n = settings.workers or os.cpu_count() or 1
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=50)
+            cluster = start_local_cluster(n)
             client = Client(cluster)
             where = {"kind": "local", "workers": n}
         try:
@@ -197,6 +206,17 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
             if cluster is not None:
                 cluster.close()
     return where
+
+
+def start_local_cluster(workers: int) -> Any:
+    """A Dask ``LocalCluster`` of ``workers`` worker processes of one thread each, no dashboard,
+    started with :data:`LOCAL_CLUSTER_CONFIG` (its workers keep glibc's malloc defaults)."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None, silence_logs=50)
 
 
 def _one_line(text: object) -> str:

@@ -16,6 +16,9 @@ fit's last digits, ≈ 1e-12 relative, can differ).
 A bad file is not an exception of the task: it becomes a row with ``ok: false`` and the one-line
 message the command would have printed (the same wording as the error boundary, imucal/cli.py).
 Only a dead worker fails a task, and Dask then retries it elsewhere (imucal/batch/runner.py).
+
+A task first gives its process glibc's usual large-allocation thresholds if the environment took
+them away, as Dask's nanny does on every worker (imucal/batch/malloc.py).
 """
 
 from __future__ import annotations
@@ -111,6 +114,9 @@ def run_file(command: str, path: str, options: dict[str, Any],
     process id), and then the keys of the command's JSON object (for ``report``: ``report``, the
     report file, and ``summary``, its summary numbers)."""
     t0 = time.perf_counter()
+    from imucal.batch.malloc import restore_malloc
+
+    restore_malloc()  # a Dask worker's MALLOC_TRIM_THRESHOLD_ halves the speed (malloc.py)
     out, err = io.StringIO(), io.StringIO()
     obj: dict[str, Any] = {}
     error: str | None = None
