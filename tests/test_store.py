@@ -205,3 +205,27 @@ def test_wrong_schema_is_refused(tmp_path):
         w.finish()
     with pytest.raises(ImucalError, match="sensor_msgs/msg/Imu"):
         read_session(path)
+
+
+@pytest.mark.parametrize("capacity", [None, 5000], ids=["no-capacity", "too-small"])
+def test_copies_past_the_preallocation_equal_the_reference(tmp_path, monkeypatch, capacity):
+    """Runs past a sink's preallocated rows (a damaged or missing count) are copied on the main
+    thread into parts; those, and the rows the workers filled before, equal the mcap library's
+    reading of the same file."""
+    from imucal.session import reader as rd
+
+    n = 40_000
+    raw, counter, dev, log = random_samples(n, seed=11)
+    path = tmp_path / "p.mcap"
+    with SessionWriter(path, SensorConfig(source="serial"), with_truth=True,
+                       chunk_samples=3000) as w:
+        w.write_samples(raw, counter, dev, log)
+        w.write_truth(counter, np.ones((n, 4)), np.zeros((n, 3)), log)
+    monkeypatch.setattr(rd._Reader, "capacity_for", lambda self, cid, dtype: capacity)
+    s = read_session(path)
+    slow = read_session_reference(path)
+    assert s.samples == n and np.array_equal(s.raw, slow["raw"]) and np.array_equal(s.raw, raw)
+    assert np.array_equal(s.counter, slow["counter"])
+    assert np.array_equal(s.device_time_us, slow["device_time_us"])
+    assert np.array_equal(s.log_time_ns, slow["log_time"])
+    assert np.array_equal(s.truth.counter, counter)

@@ -94,9 +94,9 @@ class _Sink:
             return
         if self.arrays is not None:
             # The capacity was too small: keep what we have as the first part, go on in parts.
+            # (Rows reserved before are still being filled by the workers through _bytes.)
             self.parts = [{f: a[: self.n] for f, a in self.arrays.items()}]
             self.arrays = None
-            self._bytes = {}
         self.parts.append(extract_fields(records, self.spec))
         self.n += len(records)
 
