@@ -1,22 +1,24 @@
 """The live view: a Foxglove WebSocket server (the ``foxglove-sdk`` package) fed from a capture
 or a replay through a bounded queue.
 
-The capture loop only hands each chunk to :meth:`LiveView.offer`, which copies references into
-a queue bounded in samples and returns at once; a thread of its own encodes the messages, runs
-the live attitude filter and talks to the server. When that thread falls behind (a starved
-CPU), ``offer`` skips the chunk for the view and counts it (``view_dropped``); the recording
-never waits for the view. A viewer that reads too slowly loses its own oldest messages in the
+The capture loop only hands each chunk to :meth:`LiveView.offer`, which puts references into
+a queue bounded in samples and returns at once (no copy, no wake-up of another thread); a
+thread of its own wakes on a fixed tick (``LiveSettings.batch_s`` while a viewer is subscribed,
+every 50 ms while nobody is), takes everything waiting as one block, encodes the block's
+messages in one numpy pass, runs the live attitude filter on the block and talks to the server.
+What a live view costs is mostly per wake-up (the thread's and the SDK's sending threads'), not
+per message: bench/bench_live.py measures it. When that thread falls behind (a starved CPU),
+``offer`` skips the chunk for the view and counts it (``view_dropped``); the recording never
+waits for the view. A viewer that reads too slowly loses its own oldest messages in the
 server's per-viewer buffer (``LiveSettings.backlog_messages``), again without touching the
 recording. See docs/live-view.md.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,59 +41,63 @@ class LiveReport:
     url: str = ""
 
 
+IDLE_TICK_S = 0.05
+"""The view's tick while nobody is subscribed (only the filter runs)."""
+
+
 @dataclass
 class _Item:
     raw: np.ndarray
     counter: np.ndarray
     device_time_us: np.ndarray
-    time_ns: np.ndarray
-    stats: object
+    time_ns: np.ndarray | int
+    """The samples' times, or the host time of the last one (the others are placed back by
+    the device clock when the view gets to them)."""
     truth_q: np.ndarray | None
+
+    def times(self) -> np.ndarray:
+        if isinstance(self.time_ns, np.ndarray):
+            return self.time_ns.astype(np.int64, copy=False)
+        dev = np.asarray(self.device_time_us, np.int64)
+        return self.time_ns - (dev[-1] - dev) * 1000
 
 
 class _BoundedQueue:
-    """Chunks waiting for the view, at most ``max_samples`` samples; ``put`` never blocks."""
+    """Chunks waiting for the view, at most ``max_samples`` samples; ``put`` never blocks and
+    wakes nobody (the view takes on its own tick)."""
 
     def __init__(self, max_samples: int) -> None:
         self.max_samples = max_samples
-        self.items: deque[_Item] = deque()
+        self.items: list[_Item] = []
         self.queued = 0
         self.dropped = 0
         self.closed = False
-        self.cond = threading.Condition()
+        self.lock = threading.Lock()
 
     def put(self, item: _Item) -> bool:
         n = len(item.counter)
-        with self.cond:
+        with self.lock:
             if self.closed or self.queued + n > self.max_samples:
                 self.dropped += n
                 return False
             self.items.append(item)
             self.queued += n
-            self.cond.notify()
         return True
 
-    def take(self, timeout: float = 0.0) -> list[_Item] | None:
-        """Everything waiting (waits up to ``timeout`` for something to come); None once closed
-        and empty."""
-        with self.cond:
-            if not self.items and not self.closed and timeout > 0:
-                self.cond.wait(timeout)
-            if not self.items:
-                return None if self.closed else []
-            out = list(self.items)
-            self.items.clear()
+    def take(self) -> list[_Item]:
+        """Everything waiting (perhaps nothing)."""
+        with self.lock:
+            out, self.items = self.items, []
             self.queued = 0
             return out
 
     def count_dropped(self, n: int) -> None:
-        with self.cond:
+        with self.lock:
             self.dropped += n
 
     def close(self) -> None:
-        with self.cond:
+        with self.lock:
             self.closed = True
-            self.cond.notify()
 
 
 class LiveView:
@@ -109,7 +115,6 @@ class LiveView:
         try:
             import foxglove
             from foxglove import channels as fch
-            from foxglove.websocket import ServerListener
         except ImportError:
             raise ImucalError("--live needs the foxglove-sdk package: pip install foxglove-sdk"
                               ) from None
@@ -125,21 +130,18 @@ class LiveView:
         self.queue = _BoundedQueue(max(256, int(settings.queue_s * rate)))
         self.instruction = ""
         self.published = 0
-        self._last_item: _Item | None = None
+        self._stats: object = None
+        """The capture's statistics object as last offered (read when a status goes out)."""
+        self._last: tuple[int, float, int] | None = None
+        """(host time ns, device time s, raw temperature) of the last sample taken."""
         self._ctx = foxglove.Context()
         self.subscribed = threading.Event()
-        """Set when a viewer first subscribes to a channel."""
-        event = self.subscribed
-
-        class _Listener(ServerListener):
-            def on_subscribe(self, client, channel) -> None:
-                event.set()
-
+        """Set once a viewer has subscribed to a channel (the view's thread polls the channels;
+        no Python callback runs on the SDK's threads, so none can wait there for the GIL)."""
         try:
             self.server = foxglove.start_server(
                 name=settings.name, host=settings.host, port=settings.port,
-                context=self._ctx, message_backlog_size=settings.backlog_messages,
-                server_listener=_Listener())
+                context=self._ctx, message_backlog_size=settings.backlog_messages)
         except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types
             raise ImucalError(f"cannot serve the live view on {settings.host}:{settings.port} "
                               f"({exc}); choose another --live-port or --live-host") from None
@@ -162,14 +164,18 @@ class LiveView:
                                          context=self._ctx)
         self.status_ch = foxglove.Channel(lm.STATUS_TOPIC, schema=lm.STATUS_SCHEMA,
                                           context=self._ctx)
+        self._channels = [c for c in (self.raw_ch, self.si_ch, self.tf_ch, self.truth_ch,
+                                      self.board_ch, self.state_ch, self.status_ch)
+                          if c is not None]
         # the SDK's own per-message call (Channel.log checks the encoding on every call)
         self._raw_log = self.raw_ch.base.log
         self._si_log = self.si_ch.base.log
         self._raw_size = ss.SAMPLE_PAYLOAD.itemsize
-        self._q: np.ndarray | None = None
         self._si_size = lm.SI_PAYLOAD.itemsize
+        self._q: np.ndarray | None = None
         self._next = {"tf": 0.0, "state": 0.0, "status": 0.0, "board": 0.0}
         self.error: str | None = None
+        self._closing = threading.Event()
         self._thread = threading.Thread(target=self._work, name="imucal-live", daemon=True)
         self._thread.start()
 
@@ -186,23 +192,25 @@ class LiveView:
               truth_q: np.ndarray | None = None) -> None:
         """Hand a chunk (``raw``, ``counter``, ``device_time_us``) and the capture's statistics
         to the view; returns at once and never raises. ``time_ns``: the samples' times (default:
-        now for the last sample, earlier ones by the device clock)."""
+        now for the last sample, earlier ones by the device clock). The view keeps references:
+        the caller must not change the arrays afterwards (sources hand over new ones)."""
         try:
-            n = len(chunk.counter)
-            if n == 0:
+            if len(chunk.counter) == 0:
                 return
-            dev = np.asarray(chunk.device_time_us, np.int64)
-            if time_ns is None:
-                time_ns = time.time_ns() - (dev[-1] - dev) * 1000
+            self._stats = stats
             self.queue.put(_Item(chunk.raw, chunk.counter, chunk.device_time_us,
-                                 np.asarray(time_ns, np.int64), copy.copy(stats), truth_q))
+                                 time.time_ns() if time_ns is None else time_ns, truth_q))
         except Exception:  # noqa: BLE001 - the view must never break a recording
             self.queue.count_dropped(len(getattr(chunk, "counter", ())))
+
+    def watched(self) -> bool:
+        """A viewer is subscribed to at least one channel now."""
+        return any(c.has_sinks() for c in self._channels)
 
     def wait_for_viewer(self, stop=lambda: False, grace_s: float = 0.5) -> bool:
         """Block until a viewer subscribes (then ``grace_s`` more, for the rest of its
         subscriptions) or ``stop()``; True when a viewer came."""
-        while not self.subscribed.wait(0.1):
+        while not self.subscribed.wait(0.05):
             if stop():
                 return False
         time.sleep(grace_s)
@@ -212,69 +220,83 @@ class LiveView:
         """A guided-capture instruction, shown in the state messages."""
         self.instruction = str(text)
 
-    def close(self) -> LiveReport:
-        """Send what is queued, a last status, and stop the server."""
+    def close(self, timeout_s: float = 3.0) -> LiveReport:
+        """Send what is queued and a last status, and stop the server: within about
+        ``timeout_s`` whatever the viewers do (the server never waits for a viewer; a stalled
+        one loses what it had not read)."""
         self.queue.close()
-        self._thread.join(timeout=5.0)
-        try:
-            self._publish_status(time.time_ns(), final=True)
-            time.sleep(0.3)  # let the server send it before it closes the connections
-        except Exception:  # noqa: BLE001
-            pass
-        self.server.stop()
+        self._closing.set()
+        self._thread.join(timeout=timeout_s)
+        if self._thread.is_alive():  # the view's thread is stuck: leave it (a daemon)
+            self.error = self.error or f"the view's thread did not finish within {timeout_s} s"
+        else:
+            try:
+                if self.status_ch.has_sinks():
+                    self._publish_status(time.time_ns(), final=True)
+                    time.sleep(0.2)  # let the server send it before it closes the connections
+            except Exception:  # noqa: BLE001
+                pass
+        stopper = threading.Thread(target=self.server.stop, name="imucal-live-stop",
+                                   daemon=True)
+        stopper.start()
+        stopper.join(timeout_s)
         return LiveReport(self.published, self.queue.dropped, self.url)
 
     # ------------------------------------------------------------------ the view's thread
     def _work(self) -> None:
-        """Wake when a chunk comes; publish everything waiting as one batch, but not more often
-        than every ``batch_s`` (a serial source at 1 kHz hands over a few samples at a time),
-        and only every 50 ms while nobody watches (then only the filter runs)."""
-        last = 0.0
+        """On every tick, publish everything waiting as one block: every ``batch_s`` while a
+        viewer is subscribed, every IDLE_TICK_S while nobody is (then only the filter runs).
+        Returns once closed and drained."""
+        due = time.monotonic()
         while True:
-            items = self.queue.take(timeout=0.05)
-            if items is None:
-                return
+            watched = self.watched()
+            if watched:
+                self.subscribed.set()
+            period = self.settings.batch_s if watched else IDLE_TICK_S
+            due += period
+            now = time.monotonic()
+            if due < now:  # behind (a starved CPU): start the grid afresh, no burst
+                due = now + period
+            closing = self._closing.wait(due - now)
+            items = self.queue.take()
             try:
                 if items:
-                    gap = (self.settings.batch_s if self.subscribed.is_set() else 0.05) - \
-                        (time.monotonic() - last)
-                    if gap > 0:
-                        time.sleep(gap)
-                        items += self.queue.take() or []
-                    last = time.monotonic()
                     self._publish(_merge(items))
                 self._periodic()
             except Exception as exc:  # noqa: BLE001 - keep serving; the recording goes on
                 self.error = f"{type(exc).__name__}: {exc}"
                 self.queue.count_dropped(sum(len(it.counter) for it in items))
+            if closing:
+                return
 
     def _publish(self, it: _Item) -> None:
         cfg = self.config
         n = len(it.counter)
-        ts = it.time_ns.tolist()
+        t_ns = it.times()
+        raw = it.raw
         if self.raw_ch.has_sinks():
-            data = lm.raw_messages(it.raw, it.counter, it.device_time_us)
+            data = lm.raw_messages(raw, it.counter, it.device_time_us)
             s = self._raw_size
             log = self._raw_log
-            for i, t in enumerate(ts):
+            for i, t in enumerate(t_ns.tolist()):
                 log(data[i * s:(i + 1) * s], t)
-        accel = it.raw[:, 0:3] * cfg.accel_scale
-        gyro = it.raw[:, 4:7] * cfg.gyro_scale
-        temp = mpu6050.temperature_c(it.raw[:, 3].astype(np.float64))
+        accel = raw[:, 0:3] * cfg.accel_scale
+        gyro = raw[:, 4:7] * cfg.gyro_scale
+        temp = mpu6050.temperature_c(raw[:, 3].astype(np.float64))
+        dev_s = np.asarray(it.device_time_us, np.float64) * 1e-6
         if self.si_ch.has_sinks():
             data = lm.si_messages(it.device_time_us, it.counter, accel, gyro, temp)
             s = self._si_size
             log = self._si_log
-            for i, t in enumerate(ts):
+            for i, t in enumerate(t_ns.tolist()):
                 log(data[i * s:(i + 1) * s], t)
-        q, _ = self.attitude.update(gyro, accel, np.asarray(it.device_time_us, float) * 1e-6,
-                                    temp)
+        q, _ = self.attitude.update(gyro, accel, dev_s, temp)
         self.published += n
-        self._last_item = it
+        t_last = int(t_ns[-1])
+        self._last = (t_last, float(dev_s[-1]), int(raw[-1, 3]))
         if len(q):
             self._q = q[-1]
-        t_last = ts[-1]
-        if len(q) and t_last >= self._next["tf"]:
+        if len(q) and t_last >= self._next["tf"] and self.tf_ch.has_sinks():
             period = 1e9 / self.settings.attitude_hz  # on a grid of periods, unless behind
             nxt = self._next["tf"] + period
             self._next["tf"] = nxt if nxt > t_last - period else t_last + period
@@ -285,14 +307,13 @@ class LiveView:
                                   log_time=t_last)
 
     def _periodic(self) -> None:
-        it = self._last_item
-        if it is None:
+        if self._last is None:
             return
-        t = int(it.time_ns[-1])
+        t = self._last[0]
         now = time.monotonic()
         if now >= self._next["state"] and self.state_ch.has_sinks():
             self._next["state"] = now + 1.0 / self.settings.state_hz
-            self._publish_state(it, t)
+            self._publish_state(t)
         if now >= self._next["status"] and self.status_ch.has_sinks():
             self._next["status"] = now + 1.0 / self.settings.status_hz
             self._publish_status(t)
@@ -300,11 +321,13 @@ class LiveView:
             self._next["board"] = now + 1.0  # again every second, for viewers that join later
             self.board_ch.log(_board(t), log_time=t)
 
-    def _publish_state(self, it: _Item, t: int) -> None:
-        st = it.stats
-        msg: dict = {"device_time_s": float(it.device_time_us[-1]) * 1e-6,
+    def _publish_state(self, t: int) -> None:
+        st = self._stats
+        assert self._last is not None
+        _, dev_s, raw_temp = self._last
+        msg: dict = {"device_time_s": dev_s,
                      "still": bool(getattr(st, "still", False)),
-                     "temperature_c": round(float(mpu6050.temperature_c(float(it.raw[-1, 3]))), 3),
+                     "temperature_c": round(float(mpu6050.temperature_c(float(raw_temp))), 3),
                      "filter_at_rest": self.attitude.at_rest,
                      "gyro_bias_dps": [round(math.degrees(b), 4) for b in self.attitude.bias],
                      "poses_recorded": int(getattr(st, "poses", 0)),
@@ -322,8 +345,7 @@ class LiveView:
         self.state_ch.log(lm.json_bytes(msg), log_time=t)
 
     def _publish_status(self, t: int, final: bool = False) -> None:
-        it = self._last_item
-        st = it.stats if it is not None else None
+        st = self._stats
         samples = int(getattr(st, "samples", 0))
         msg = {"mode": self.mode,
                "rate_hz": round(float(getattr(st, "rate_hz", 0.0)), 2),
@@ -342,7 +364,7 @@ class LiveView:
 
 
 def _merge(items: list[_Item]) -> _Item:
-    """The queued chunks as one (the statistics of the last)."""
+    """The queued chunks as one."""
     if len(items) == 1:
         return items[0]
     truth = None if any(it.truth_q is None for it in items) else \
@@ -350,7 +372,7 @@ def _merge(items: list[_Item]) -> _Item:
     return _Item(np.concatenate([it.raw for it in items]),
                  np.concatenate([it.counter for it in items]),
                  np.concatenate([it.device_time_us for it in items]),
-                 np.concatenate([it.time_ns for it in items]), items[-1].stats, truth)
+                 np.concatenate([it.times() for it in items]), truth)
 
 
 def _transform(q: np.ndarray, t_ns: int, child: str):

@@ -17,10 +17,11 @@ class LiveSettings:
     queue_s: float = 2.0
     """Samples the view may have waiting, in seconds of data; beyond it the view skips chunks
     (counted as view drops), the recording never waits."""
-    batch_s: float = 0.005
-    """Shortest interval between the view's batches: what has come meanwhile goes as one
-    batch, whatever the source's chunk size (a serial source at 1 kHz hands over a few samples
-    at a time), s."""
+    batch_s: float = 0.02
+    """The view's tick while a viewer is subscribed: what has come since the last tick goes out
+    as one block, whatever the source's chunk size (a serial source at 1 kHz hands over a few
+    samples at a time), s. Most of the view's CPU is spent per tick, not per message; the
+    latency grows by up to one tick."""
     attitude_hz: float = 50.0
     """Rate of the attitude (FrameTransform) messages, Hz."""
     state_hz: float = 20.0
@@ -38,8 +39,8 @@ class LiveSettings:
         if not 0 <= self.port <= 65535:
             raise ImucalError(f"--live-port {self.port} is not a TCP port: use 1..65535 "
                               "(or 0 for any free port)")
-        if not 0 <= self.batch_s <= 0.1:
-            raise ImucalError(f"live view setting batch_s must be within 0..0.1 s, not "
+        if not 0.001 <= self.batch_s <= 0.1:
+            raise ImucalError(f"live view setting batch_s must be within 0.001..0.1 s, not "
                               f"{self.batch_s}")
         for name, v in (("queue_s", self.queue_s), ("attitude_hz", self.attitude_hz),
                         ("state_hz", self.state_hz), ("status_hz", self.status_hz)):
