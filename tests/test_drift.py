@@ -321,3 +321,47 @@ def test_warns_when_the_sensor_moved(gappy_session):
     d.accel[3000:3100] += np.random.default_rng(0).normal(0, 3.0, (100, 3))
     moved = [w for w in drift(d).warnings if "sensor moved" in w]
     assert moved and 28.0 < float(moved[0].split("t = ")[1].split(" s")[0]) < 33.0, moved
+
+
+@pytest.mark.parametrize("basic", ["mean", "median", "running"])
+def test_chunked_clipped_windows_equal_one_pass_to_the_last_bit(basic):
+    from imucal.algo.clipped_stats import clipped_window_means_reference
+
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(300_077, 3)) * 1e-2 + 9.81
+    x[::997] += 0.5  # outliers to clip
+    for window in (7, 100, 40_000):
+        s = ClipSettings(window=window, k=1.0, basic=basic)
+        assert np.array_equal(clipped_window_means(x, s), clipped_window_means_reference(x, s))
+
+
+def test_chunked_block_variance_equals_one_pass_to_the_last_bit():
+    from imucal.algo.static_intervals import block_variance_norm
+
+    rng = np.random.default_rng(12)
+    x = rng.normal(size=(400_003, 3)) + 9.8
+    for window in (11, 1001, 150_001):
+        v, c = block_variance_norm(x, window)
+        n = len(x) // window
+        whole = np.linalg.norm(x[: n * window].reshape(n, window, 3).var(axis=1, ddof=1), axis=1)
+        assert np.array_equal(v, whole) and len(c) == n
+
+
+def test_phase_kernel_and_chi2_quantile_equal_their_references():
+    from scipy import stats
+
+    rng = np.random.default_rng(13)
+    a, g = rng.normal(size=(5000, 3)) + 9.8, rng.normal(size=(5000, 3)) * 1e-3
+    assert np.array_equal(allan.to_phase((a, g), 7.0), allan._to_phase_reference((a, g), 7.0))
+    assert np.array_equal(allan.to_phase(a[:, 0], 100.0), allan._to_phase_reference(a[:, 0], 100.0))
+    edf = np.concatenate([np.linspace(1, 10, 50), np.logspace(0, 7, 50)])
+    for q in (0.5 + 0.683 / 2, 0.5 - 0.683 / 2, 0.975):
+        assert np.array_equal(allan.chi2_ppf(q, edf), stats.chi2.ppf(q, edf))
+
+
+def test_column_mean_std_equals_numpy_to_the_last_bit():
+    from imucal.algo.clipped_stats import column_mean_std
+
+    x = np.random.default_rng(14).normal(size=(200_001, 3)) * 1e-2 + 9.81
+    m, s = column_mean_std(x)
+    assert np.array_equal(m, x.mean(axis=0)) and np.array_equal(s, x.std(axis=0))

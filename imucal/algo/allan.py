@@ -124,14 +124,42 @@ def _blocks(y: Columns) -> list[np.ndarray]:
     return out
 
 
+@njit(cache=True, nogil=True)
+def _phase_columns(y, mean, rate_inv, out, c0):
+    """out[1:, c0:c0+d] = cumsum(y − mean)·rate_inv, column by column in one pass over y: the
+    running sum in order of i, each cumulative value then scaled — the same operations, in the
+    same order, as numpy's subtract, cumsum and multiply in :func:`_to_phase_reference`."""
+    n, d = y.shape
+    for c in range(d):
+        s = 0.0
+        mc = mean[c]
+        for i in range(n):
+            s += y[i, c] - mc
+            out[i + 1, c0 + c] = s * rate_inv
+
+
 def to_phase(y: Columns, rate: float) -> np.ndarray:
-    """[0, cumsum(y − mean)·τ₀] per column (allantools' frequency2phase), float64, C order."""
+    """[0, cumsum(y − mean)·τ₀] per column (allantools' frequency2phase), float64, C order;
+    written straight into the result (no temporary as large as the input)."""
+    blocks = _blocks(y)
+    phase = np.empty((len(blocks[0]) + 1, sum(b.shape[1] for b in blocks)))
+    phase[0] = 0.0
+    c = 0
+    for b in blocks:
+        mean = b.mean(axis=0, dtype=np.float64)
+        _phase_columns(b.astype(np.float64, copy=False), mean, 1.0 / rate, phase, c)
+        c += b.shape[1]
+    return phase
+
+
+def _to_phase_reference(y: Columns, rate: float) -> np.ndarray:
+    """:func:`to_phase` by numpy's whole-array operations (the test keeps them equal)."""
     blocks = _blocks(y)
     phase = np.empty((len(blocks[0]) + 1, sum(b.shape[1] for b in blocks)))
     phase[0] = 0.0
     body = phase[1:]
     c = 0
-    for b in blocks:  # in place from here: no temporary as large as the input
+    for b in blocks:
         part = body[:, c:c + b.shape[1]]
         part[:] = b
         part -= b.mean(axis=0, dtype=np.float64)
@@ -278,8 +306,15 @@ def edf_simple(n: float, m: np.ndarray, alpha: np.ndarray) -> np.ndarray:
 
 def confidence_interval(dev: np.ndarray, edf: np.ndarray, ci: float = 0.683):
     """χ² confidence interval of a deviation with ``edf`` degrees of freedom."""
-    from scipy import stats  # ≈ 0.6 s to import: only here (issue 19 item 3)
-
-    lo_q = stats.chi2.ppf(0.5 + ci / 2, edf)
-    hi_q = stats.chi2.ppf(0.5 - ci / 2, edf)
+    lo_q = chi2_ppf(0.5 + ci / 2, edf)
+    hi_q = chi2_ppf(0.5 - ci / 2, edf)
     return dev * np.sqrt(edf / lo_q), dev * np.sqrt(edf / hi_q)
+
+
+def chi2_ppf(q: float, df: np.ndarray) -> np.ndarray:
+    """The χ² quantile, as ``scipy.stats.chi2.ppf`` computes it (2·P⁻¹(df/2, q), the inverse
+    regularised lower incomplete gamma function) for 0 < q < 1 and df > 0, from scipy.special
+    alone: scipy.stats costs ≈ 0.5–1 s to import (issue 19 item 4); a test keeps them equal."""
+    from scipy.special import gammaincinv
+
+    return 2 * gammaincinv(np.asarray(df, np.float64) / 2, q)

@@ -8,10 +8,13 @@ window's clipped mean), or the window median.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+
+from imucal._numba import njit
 
 
 class Basic(str, Enum):
@@ -38,10 +41,106 @@ class ClipSettings:
 DEFAULT_CLIP = ClipSettings()
 
 
+CHUNK_SAMPLES = 1 << 16
+"""Samples per pass of :func:`clipped_window_means` (whole windows, at least two): its
+temporaries stay in the cache instead of being as large as the recording (issue 19 item 5)."""
+
+
 def clipped_window_means(x: np.ndarray, settings: ClipSettings = DEFAULT_CLIP) -> np.ndarray:
     """Window estimates (M×d) for x (N×d, or N): the thesis' clipped mean per whole window.
 
-    Trailing samples that do not fill a window are left out."""
+    Trailing samples that do not fill a window are left out. Computed a chunk of whole windows
+    at a time; every window's figures are its own, so the result does not depend on the chunk
+    (:func:`clipped_window_means_reference` computes all windows at once; a test keeps them
+    equal to the last bit)."""
+    x = np.asarray(x)
+    squeeze = x.ndim == 1
+    if squeeze:
+        x = x[:, None]
+    c = int(settings.window)
+    m = len(x) // c
+    if m == 0:
+        return np.empty((0, x.shape[1])) if not squeeze else np.empty(0)
+    est = np.empty((m, x.shape[1]))
+    if settings.basic == "mean" and x.shape[1] > 1:
+        _clipped_means_kernel(x, c, float(settings.k), est)
+        return est
+    per = max(2, CHUNK_SAMPLES // c)
+    prev = None
+    a = 0
+    while a < m:
+        b = m if m - a < 2 * per else a + per  # never a chunk of one window (numpy drops
+        # a length-1 axis, which may change its order of summation)
+        w = np.asarray(x[a * c: b * c], dtype=np.float64).reshape(b - a, c, -1)
+        est[a:b], prev = _window_estimates(w, settings, prev)
+        a = b
+    return est[:, 0] if squeeze else est
+
+
+@njit(cache=True, nogil=True)
+def _clipped_means_kernel(x, c, k, out):
+    """The default estimate (basic = the window mean) of every whole window, window by window
+    and column by column: the sum, mean, population σ, clip and clipped mean of numpy's
+    reduction of an M×C×d array (d > 1: numpy then adds along C one value after another, in
+    order), so the values are the reference's to the last bit."""
+    d = x.shape[1]
+    for j in range(out.shape[0]):
+        base = j * c
+        for col in range(d):
+            s = 0.0
+            for i in range(c):
+                s += x[base + i, col]
+            mean = s / c
+            v = 0.0
+            for i in range(c):
+                t = x[base + i, col] - mean
+                v += t * t
+            sigma = math.sqrt(v / c)
+            lo = mean - k * sigma
+            hi = mean + k * sigma
+            s = 0.0
+            for i in range(c):
+                t = x[base + i, col]
+                if t < lo:
+                    t = lo
+                elif t > hi:
+                    t = hi
+                s += t
+            out[j, col] = s / c
+
+
+@njit(cache=True, nogil=True)
+def _column_mean_std_kernel(x, out):
+    """out[0] = the column means, out[1] = the population σ of x (N×d), the sums in order of
+    the rows as numpy's reduction along axis 0 of a C-order array adds them."""
+    n, d = x.shape
+    for col in range(d):
+        s = 0.0
+        for i in range(n):
+            s += x[i, col]
+        mean = s / n
+        v = 0.0
+        for i in range(n):
+            t = x[i, col] - mean
+            v += t * t
+        out[0, col] = mean
+        out[1, col] = math.sqrt(v / n)
+
+
+def column_mean_std(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``x.mean(axis=0), x.std(axis=0)`` of an N×d (d > 1) float64 array in two passes and no
+    temporary as large as x; equal to numpy's to the last bit (a test keeps them so)."""
+    x = np.asarray(x)
+    if x.ndim != 2 or x.shape[1] < 2 or x.dtype != np.float64 or len(x) == 0:
+        return x.mean(axis=0), x.std(axis=0)
+    out = np.empty((2, x.shape[1]))
+    _column_mean_std_kernel(x, out)
+    return out[0], out[1]
+
+
+def clipped_window_means_reference(x: np.ndarray,
+                                   settings: ClipSettings = DEFAULT_CLIP) -> np.ndarray:
+    """:func:`clipped_window_means` with all windows in one pass (session-sized temporaries)."""
     x = np.asarray(x, dtype=np.float64)
     squeeze = x.ndim == 1
     if squeeze:
@@ -50,7 +149,13 @@ def clipped_window_means(x: np.ndarray, settings: ClipSettings = DEFAULT_CLIP) -
     m = len(x) // c
     if m == 0:
         return np.empty((0, x.shape[1])) if not squeeze else np.empty(0)
-    w = x[: m * c].reshape(m, c, -1)
+    est = _window_estimates(x[: m * c].reshape(m, c, -1), settings, None)[0]
+    return est[:, 0] if squeeze else est
+
+
+def _window_estimates(w: np.ndarray, settings: ClipSettings, prev: np.ndarray | None,
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Clipped estimates of windows w (M×C×d), and the last one (the running basic's next)."""
     mean = w.mean(axis=1)
     sigma = w.std(axis=1)  # population σ, as the thesis' fragment divides by C
     if settings.basic == "mean":
@@ -58,19 +163,22 @@ def clipped_window_means(x: np.ndarray, settings: ClipSettings = DEFAULT_CLIP) -
     elif settings.basic == "median":
         basic = np.median(w, axis=1)
     elif settings.basic == "running":
-        basic = _running_basic(w, sigma, settings.k)
+        basic = _running_basic(w, sigma, settings.k, prev)
     else:
         raise ValueError(f"basic must be one of {BASIC_VALUES}")
     lo = basic - settings.k * sigma
     hi = basic + settings.k * sigma
     est = np.clip(w, lo[:, None, :], hi[:, None, :]).mean(axis=1)
-    return est[:, 0] if squeeze else est
+    return est, est[-1]
 
 
-def _running_basic(w: np.ndarray, sigma: np.ndarray, k: float) -> np.ndarray:
-    """basic value of each window = the previous window's clipped estimate (first: its mean)."""
+def _running_basic(w: np.ndarray, sigma: np.ndarray, k: float,
+                   prev: np.ndarray | None = None) -> np.ndarray:
+    """basic value of each window = the previous window's clipped estimate (first of all: its
+    mean; ``prev`` carries the estimate before ``w`` from the previous chunk)."""
     basic = np.empty_like(sigma)
-    prev = w[0].mean(axis=0)
+    if prev is None:
+        prev = w[0].mean(axis=0)
     for i in range(len(w)):  # one step per window of C samples: M = N/C iterations
         basic[i] = prev
         prev = np.clip(w[i], prev - k * sigma[i], prev + k * sigma[i]).mean(axis=0)

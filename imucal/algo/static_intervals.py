@@ -140,6 +140,13 @@ def block_variance_norm(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndar
     n = len(x) // window
     if n == 0:
         return np.zeros(0), np.zeros(0, np.int64)
-    blocks = np.asarray(x[: n * window], np.float64).reshape(n, window, -1)
-    v = np.linalg.norm(blocks.var(axis=1, ddof=1), axis=1)
+    v = np.empty(n)
+    per = max(2, (1 << 16) // window)  # windows per pass: temporaries of a chunk, not of x
+    a = 0
+    while a < n:
+        b = n if n - a < 2 * per else a + per  # never one window alone (numpy would drop the
+        # length-1 axis, which may change its order of summation)
+        blocks = np.asarray(x[a * window: b * window], np.float64).reshape(b - a, window, -1)
+        v[a:b] = np.linalg.norm(blocks.var(axis=1, ddof=1), axis=1)
+        a = b
     return v, np.arange(n, dtype=np.int64) * window + window // 2

@@ -10,7 +10,7 @@ import numpy as np
 
 from imucal import mpu6050
 from imucal.algo import allan
-from imucal.algo.clipped_stats import ClipSettings, clipped_window_means
+from imucal.algo.clipped_stats import ClipSettings, clipped_window_means, column_mean_std
 from imucal.algo.noise_model import NoiseFit, NoiseFitSettings, fit_noise
 from imucal.algo.static_intervals import block_variance_norm
 from imucal.analysis.drift_settings import DEFAULT_DRIFT as DEFAULT_DRIFT
@@ -253,8 +253,9 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
         st, sv = _decimate(t_w, est, settings.max_series_points)
         stemp = None if temp_w is None else _decimate(t_w, temp_w[:, None],
                                                       settings.max_series_points)[1][:, 0]
+        mean, std = column_mean_std(x)
         sensors[name] = SensorDrift(
-            mean=x.mean(axis=0), std=x.std(axis=0), clipped_mean=est.mean(axis=0),
+            mean=mean, std=std, clipped_mean=est.mean(axis=0),
             clipped_sigma=est.std(axis=0, ddof=1) / math.sqrt(len(est)) if len(est) > 1
             else np.zeros(3),
             series_t=st, series=sv, series_temp=stemp, trend_per_hour=trend, temp_slope=tslope, temp_r2=tr2,
