@@ -229,3 +229,29 @@ def test_copies_past_the_preallocation_equal_the_reference(tmp_path, monkeypatch
     assert np.array_equal(s.device_time_us, slow["device_time_us"])
     assert np.array_equal(s.log_time_ns, slow["log_time"])
     assert np.array_equal(s.truth.counter, counter)
+
+
+def test_runs_before_a_malformed_record_in_a_sound_chunk_are_kept(tmp_path):
+    """A chunk that checks out but holds a malformed message after a run of samples (another
+    writer's bug): the run is read, the record is named as damaged, nothing else is lost."""
+    from imucal.session import records as mr
+    from imucal.session.writer import POSE_CHANNEL, SAMPLE_CHANNEL
+
+    n = 3000
+    raw, counter, dev, log = random_samples(n, seed=12)
+    path = tmp_path / "m.mcap"
+    w = SessionWriter(path, SensorConfig(source="serial"))
+    rec = np.empty(n, ss.SAMPLE_RECORD)
+    w._fill_header(rec, SAMPLE_CHANNEL, log)
+    p = rec["payload"]
+    p["encap"], p["device_time_us"], p["counter"], p["raw"] = ss.CDR_LE_HEADER, dev, counter, raw
+    bad = struct.pack("<BQH", mr.OP_MESSAGE, 2, POSE_CHANNEL)  # a message too short to hold
+    w._write_chunk(rec.tobytes() + bad, int(log[0]), int(log[-1]), SAMPLE_CHANNEL, log,
+                   np.arange(n, dtype=np.uint64) * rec.dtype.itemsize)
+    w.write_samples(raw[:10], counter[:10] + n, dev[:10], log[:10] + 10**10)  # a later chunk
+    w.close()
+    with pytest.warns(ImucalWarning, match="damaged record"):
+        s = read_session(path)
+    assert s.samples == n + 10
+    assert np.array_equal(s.raw[:n], raw) and np.array_equal(s.counter[:n], counter)
+    assert np.array_equal(s.raw[n:], raw[:10])

@@ -436,10 +436,11 @@ class _Reader:
             else:
                 self.fixed[cid][1].add(value)
 
-    def place(self, items: list[ChunkItem]) -> list[tuple[_Sink, int] | None]:
-        """Give each run of fixed-size records its output rows, in file order (the copy is left
-        to the worker thread); other messages, and runs past a sink's capacity, are handled here."""
-        targets: list[tuple[_Sink, int] | None] = []
+    def place(self, items: list[ChunkItem], targets: list[tuple[_Sink, int] | None]) -> None:
+        """Give each run of fixed-size records its output rows, in file order, appending them to
+        ``targets`` (the copy is left to the worker thread; if a later record fails here, the
+        rows given so far are still filled); other messages, and runs past a sink's capacity,
+        are handled here."""
         for cid, value in items:
             target = None
             if cid is None:
@@ -452,7 +453,6 @@ class _Reader:
                 else:
                     target = (sink, start)
             targets.append(target)
-        return targets
 
     def read(self) -> None:
         summary_start, indexed = self.read_summary()
@@ -513,7 +513,7 @@ class _Reader:
                                     self.apply(parse_chunk_records(job.data, self.specs(), self)
                                                or [])
                                 else:
-                                    targets = self.place(job.items)
+                                    self.place(job.items, targets)
                             finally:
                                 job.release(targets)
                             while copying and copying[0].done():
