@@ -88,7 +88,9 @@ def build(n: int, path: Path, parquet: Path, npdir: Path) -> tuple[dict, dict, o
     for k, v in arrays.items():
         np.save(npdir / f"{k}.npy", v)
     decoded = sum(a.nbytes for a in arrays.values())
-    write_s = write(path, arrays, config, "lz4", None)
+    from imucal.session.writer import DEFAULT_COMPRESSION
+
+    write_s = write(path, arrays, config, DEFAULT_COMPRESSION, None)
     return ({"write_s": write_s, "decoded_bytes": decoded, "file_bytes": path.stat().st_size,
              "parquet_bytes": parquet.stat().st_size}, arrays, config)
 
@@ -157,12 +159,34 @@ def measure(kind: str, path: Path, parquet: Path, repeat: int) -> dict:
     return json.loads(out.stdout)
 
 
+def file_parts(path: Path) -> dict[str, int]:
+    """Bytes of a session file by kind of top-level record: chunks, message indexes, the rest."""
+    from imucal.session import records as mr
+
+    data = path.read_bytes()
+    out = {"chunks": 0, "message indexes": 0, "the rest": 2 * len(mr.MAGIC)}
+    pos = len(mr.MAGIC)
+    while pos + mr.RECORD_HEADER_SIZE <= len(data) - len(mr.MAGIC):
+        op, length = mr._REC_HEAD.unpack_from(data, pos)
+        kind = {mr.OP_CHUNK: "chunks", mr.OP_MESSAGE_INDEX: "message indexes"}.get(op, "the rest")
+        out[kind] += mr.RECORD_HEADER_SIZE + length
+        pos += mr.RECORD_HEADER_SIZE + length
+    return out
+
+
+def verdict(value: float, target: float, below: bool = True) -> str:
+    ok = value <= target if below else value >= target
+    return f"(target {'≤' if below else '≥'} {target:g}: {'met' if ok else 'NOT met'})"
+
+
 def main() -> None:
+    import os
+
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=10_000_000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--skip-mcap", action="store_true", help="skip the slow mcap iteration")
-    ap.add_argument("--levels", default="1,3,6", help="zstd levels to measure")
+    ap.add_argument("--levels", default="1,3", help="zstd levels to measure")
     ap.add_argument("--rounds", type=int, default=4,
                     help="interleaved rounds of the load measurements (best of all is kept)")
     ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
@@ -171,15 +195,18 @@ def main() -> None:
         kind, path, parquet, repeat = a.child
         child(kind, path, parquet, int(repeat))
         return
+    from imucal.session import records as mr
+    from imucal.session.writer import DEFAULT_COMPRESSION
+
+    load0 = os.getloadavg()
     WORK.mkdir(exist_ok=True)
     n = a.samples
     path, parquet = WORK / f"store_{n}.mcap", WORK / f"store_{n}.parquet"
     b, arrays, config = build(n, path, parquet, parquet.with_suffix(".npy.d"))
     raw_b = b["decoded_bytes"]
-    print(f"session: {n:,} samples, {b['file_bytes'] / 1e6:.0f} MB (lz4), parquet (zstd) "
-          f"{b['parquet_bytes'] / 1e6:.0f} MB = {b['parquet_bytes'] / raw_b:.2f}× the raw arrays "
-          f"({raw_b / 1e6:.0f} MB)")
-    # CRC cost and the copies, interleaved so that machine load hits both alike
+    print(f"session: {n:,} samples (simulated, static, 1 kHz); raw arrays (raw, counter, "
+          f"device_time_us, log_time_ns) {raw_b / 1e6:.0f} MB = {raw_b / n:.0f} B/sample")
+    # loads, interleaved so that machine load hits all alike
     kinds = ["imucal", "imucal-nocrc", "npload", "parquet"]
     res: dict[str, list] = {k: [] for k in kinds}
     for _ in range(a.rounds):
@@ -188,35 +215,60 @@ def main() -> None:
     best = {k: min(r["best_s"] for r in v) for k, v in res.items()}
     for k, v in res.items():
         assert v[0]["n"] == n, (k, v[0]["n"])
-        print(f"{k:13s} load best {best[k]:.3f} s, peak extra memory "
+        print(f"  {k:13s} load best {best[k]:.3f} s (median of rounds "
+              f"{np.median([r['best_s'] for r in v]):.3f}), peak extra memory "
               f"{v[0]['peak_extra_bytes'] / 1e6:.0f} MB ({v[0]['peak_extra_bytes'] / raw_b:.2f}× "
               "decoded)")
-    print(f"CRC-checked vs unchecked load: {best['imucal'] / best['imucal-nocrc']:.3f}× "
-          "(target ≤ 1.10)")
-    print(f"imucal vs np.load: {best['imucal'] / best['npload']:.2f}× the time (target ≤ 2.5)")
-    print(f"imucal vs parquet: {best['imucal'] / best['parquet']:.2f}× the time")
-    if not a.skip_mcap:
-        m = measure("mcap", path, parquet, 1)
-        print(f"imucal vs mcap iter_messages: {m['best_s'] / best['imucal']:.0f}× faster "
-              "(target ≥ 50)")
-    # chunk compression: size, write and read speed
-    print("compression   file/raw  write M samples/s  load s   (targets: ≤ 0.70, ≥ 1.0)")
+    m = None if a.skip_mcap else measure("mcap", path, parquet, 1)
+    # chunk compression: size, write and read speed of each
     levels = [int(x) for x in a.levels.split(",") if x.strip()]
-    from imucal.session import records as mr
-
     default_level = mr.ZSTD_LEVEL
+    table = []
     for comp, level in [("", None), ("lz4", None)] + [("zstd", lv) for lv in levels]:
         p = WORK / f"store_{n}_{comp or 'none'}{level or ''}.mcap"
         ws = min(write(p, arrays, config, comp, level) for _ in range(2))
         r = measure("imucal", p, parquet, a.repeat)
-        name = comp or "none" if level is None else f"zstd-{level}"
-        print(f"{name:12s}  {p.stat().st_size / raw_b:7.3f}  {n / ws / 1e6:17.2f}  "
-              f"{r['best_s']:6.3f}")
+        name = (comp or "none") if level is None else f"zstd-{level}"
+        table.append((name, p.stat().st_size, n / ws, r["best_s"], file_parts(p)))
         p.unlink()
     mr.ZSTD_LEVEL = default_level
-    records = 61 * n
-    print(f"(message index records alone are 16 B per sample = {16 * n / raw_b:.2f}× the raw "
-          f"arrays; uncompressed records {records / raw_b:.2f}×)")
+    load1 = os.getloadavg()
+
+    size, pq_size = b["file_bytes"], b["parquet_bytes"]
+    write_rate = max([n / b["write_s"]] + [t[2] for t in table if t[0] == DEFAULT_COMPRESSION])
+    print(f"\ntargets (issue 19 item 6, issue 18), load average {load0[0]:.1f} at the start, "
+          f"{load1[0]:.1f} at the end ({os.cpu_count()} cores):")
+    r_load = best["imucal"] / best["npload"]
+    print(f"  load   imucal {best['imucal']:.3f} s vs np.load {best['npload']:.3f} s of the same "
+          f"arrays: {r_load:.2f}× {verdict(r_load, 2.5)}")
+    r_crc = best["imucal"] / best["imucal-nocrc"]
+    print(f"  CRC    checked {best['imucal']:.3f} s vs unchecked {best['imucal-nocrc']:.3f} s: "
+          f"{r_crc:.3f}× {verdict(r_crc, 1.10)}")
+    print(f"  file   {DEFAULT_COMPRESSION} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "
+          f"{size / raw_b:.3f}× {verdict(size / raw_b, 0.7)}; vs Parquet (zstd) "
+          f"{pq_size / 1e6:.1f} MB: {size / pq_size:.2f}× (Parquet/raw {pq_size / raw_b:.2f}×)")
+    print(f"  write  {DEFAULT_COMPRESSION} {write_rate / 1e6:.2f} M samples/s "
+          f"{verdict(write_rate / 1e6, 1.0, below=False)}")
+    print(f"  vs Parquet load: imucal {best['imucal']:.3f} s vs {best['parquet']:.3f} s: "
+          f"{best['imucal'] / best['parquet']:.2f}× the time")
+    if m is not None:
+        r_mcap = m["best_s"] / best["imucal"]
+        print(f"  vs mcap iter_messages {m['best_s']:.2f} s: {r_mcap:.0f}× faster "
+              f"{verdict(r_mcap, 50, below=False)}")
+    print("\nchunk compression (file/raw target ≤ 0.70, write ≥ 1.0 M samples/s; load against "
+          "the np.load above):")
+    print("  compression  file/raw  file/parquet  B/sample: chunks + msg index + rest  "
+          "write M/s  load s  load/np.load")
+    for name, fsize, rate, load_s, parts in table:
+        print(f"  {name:11s}  {fsize / raw_b:8.3f}  {fsize / pq_size:12.2f}  "
+              f"{parts['chunks'] / n:16.2f} + {parts['message indexes'] / n:9.2f} + "
+              f"{parts['the rest'] / n:4.2f}  {rate / 1e6:9.2f}  {load_s:6.3f}  "
+              f"{load_s / best['npload']:12.2f}")
+    index = 16 * n / raw_b
+    print(f"  (a message index entry is 16 B per sample, outside the compressed chunks by the "
+          f"MCAP spec: {index:.2f}× the raw arrays on its own, so 0.70× would leave the chunks "
+          f"{(0.7 - index) * raw_b / n:.1f} B per 61-byte record; uncompressed records are "
+          f"{61 * n / raw_b:.2f}×)")
 
 
 if __name__ == "__main__":

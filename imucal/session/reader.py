@@ -516,8 +516,6 @@ class _Reader:
                                     self.place(job.items, targets)
                             finally:
                                 job.release(targets)
-                            while copying and copying[0].done():
-                                copying.popleft().result()
                         elif op == mr.OP_MESSAGE:
                             self.on_message_bytes(buf.read(pos, length + _HEAD), _HEAD, length)
                         elif op == mr.OP_SCHEMA:
@@ -533,6 +531,8 @@ class _Reader:
                             TypeError) as exc:
                         self.damaged.append((pos, length + _HEAD,
                                              f"malformed ({type(exc).__name__})"))
+                    while copying and copying[0].done():  # outside the judging above: a
+                        copying.popleft().result()        # failed copy is a bug, not damage
                 for f in copying:
                     f.result()
             finally:  # on an error, no worker may stay waiting for its rows
