@@ -182,6 +182,17 @@ def main() -> None:
             print(f"per task, on a worker:     {_fmt(c_task)}  "
                   f"(worker/in-process: {c_task['s'] / s_task['s']:.2f}× wall, "
                   f"{c_task['cpu'] / s_task['cpu']:.2f}× CPU)")
+            bounds = []
+            for s_doc, c_doc in zip(serial_docs, cluster_docs, strict=False):
+                by_worker: dict[int, float] = {}
+                for r in c_doc["results"]:
+                    by_worker[r["batch"]["worker"]] = by_worker.get(r["batch"]["worker"], 0.0) \
+                        + r["bench"]["cpu_s"]
+                bounds.append(sum(r["bench"]["cpu_s"] for r in s_doc["results"]) /
+                              max(by_worker.values()))
+            print(f"  from CPU time (what idle cores would allow, before Dask's overhead): "
+                  f"Σ serial / busiest worker's Σ = "
+                  f"{', '.join(f'{b:.2f}×' for b in bounds)}")
             envs = {(r["bench"]["env"], r["bench"]["malloc"]) for doc in cluster_docs
                     for r in doc["results"]}
             print(f"  workers' MALLOC_TRIM_THRESHOLD_ and malloc state: {sorted(envs, key=str)}")
