@@ -118,6 +118,41 @@ def run(p, pq):
     a = {k: np.load(d / f'{k}.npy') for k in ('raw', 'counter', 'device_time_us', 'log_time_ns')}
     return len(a['counter'])
 """,
+    "floor": """
+# The least any reader of these chunks does: read each chunk (offsets from the summary's chunk
+# index), decompress it and copy its four fields once into preallocated arrays, on 2 threads;
+# no CRC, no check of the records, no handling of other records or damage.
+import numpy as np
+from concurrent.futures import ThreadPoolExecutor
+from imucal.session import records as mr, schema as ss
+def run(p, pq):
+    src = mr.PreadFile(p)
+    start, _, _ = mr.parse_footer(src)
+    chunks = [mr.parse_chunk_index(src.read(body, ln)) for op, body, ln
+              in mr.iter_records(src, start, src.size - 8 - mr.FOOTER_SIZE)
+              if op == mr.OP_CHUNK_INDEX]
+    dt = ss.SAMPLE_RECORD
+    sizes = [mr._U64.unpack_from(src.read(off + 9 + 16, 8))[0] // dt.itemsize
+             for off, _ in chunks]
+    n = sum(sizes)
+    out = {"raw": np.empty((n, 7), "<i2"), "counter": np.empty(n, "<u4"),
+           "device_time_us": np.empty(n, "<u8"), "log_time": np.empty(n, "<u8")}
+    dst = {k: a.view(f"V{a.itemsize * (a.shape[1] if a.ndim > 1 else 1)}").reshape(n)
+           for k, a in out.items()}
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+    def one(i):
+        off, ln = chunks[i]
+        ch = mr.parse_chunk(memoryview(src.read(off + 9, ln - 9)))
+        rec = np.frombuffer(mr.decompress(ch.data, ch.compression, ch.uncompressed_size), dt)
+        a, b = starts[i], starts[i] + len(rec)
+        for f, d in dst.items():
+            v = rec[f] if f == "log_time" else rec["payload"][f]
+            d[a:b] = v.view(f"V{v.itemsize * (v.shape[1] if v.ndim > 1 else 1)}").reshape(len(v))
+    with ThreadPoolExecutor(2) as pool:
+        list(pool.map(one, range(len(chunks))))
+    src.close()
+    return n
+""",
     "mcap": """
 from mcap.reader import make_reader
 def run(p, pq):
@@ -207,7 +242,7 @@ def main() -> None:
     print(f"session: {n:,} samples (simulated, static, 1 kHz); raw arrays (raw, counter, "
           f"device_time_us, log_time_ns) {raw_b / 1e6:.0f} MB = {raw_b / n:.0f} B/sample")
     # loads, interleaved so that machine load hits all alike
-    kinds = ["imucal", "imucal-nocrc", "npload", "parquet"]
+    kinds = ["imucal", "imucal-nocrc", "floor", "npload", "parquet"]
     res: dict[str, list] = {k: [] for k in kinds}
     for _ in range(a.rounds):
         for k in kinds:
@@ -242,6 +277,9 @@ def main() -> None:
     print(f"  load   imucal {best['imucal']:.3f} s vs np.load {best['npload']:.3f} s of the same "
           f"arrays: {r_load:.2f}× {verdict(r_load, 2.5)}")
     r_crc = best["imucal"] / best["imucal-nocrc"]
+    print(f"         of which beyond decompressing and one copy (2 threads, no checks: "
+          f"{best['floor']:.3f} s, {best['floor'] / best['npload']:.2f}× np.load): "
+          f"{best['imucal'] / best['floor']:.2f}× that floor")
     print(f"  CRC    checked {best['imucal']:.3f} s vs unchecked {best['imucal-nocrc']:.3f} s: "
           f"{r_crc:.3f}× {verdict(r_crc, 1.10)}")
     print(f"  file   {DEFAULT_COMPRESSION} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "

@@ -11,6 +11,7 @@ import json
 import os
 import struct
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -110,19 +111,17 @@ class SessionWriter:
     ) -> None:
         """Append samples: ``raw`` N×7 int16 (accel xyz, temperature, gyro xyz counts),
         device ``counter`` (uint32), device time (µs), host log time (ns since the epoch)."""
-        n = len(raw)
-        if n == 0:
-            return
-        rec = np.empty(n, ss.SAMPLE_RECORD)
-        self._fill_header(rec, SAMPLE_CHANNEL, log_time_ns)
-        p = rec["payload"]
-        p["encap"] = ss.CDR_LE_HEADER
-        p["device_time_us"] = device_time_us
-        p["counter"] = counter
-        p["raw"] = raw
-        self._queue(SAMPLE_CHANNEL, rec)
-        if self._ros_imu:
-            self._queue(ROS_IMU_CHANNEL, self._ros_imu_records(raw, log_time_ns))
+        for s in self._pieces(SAMPLE_CHANNEL, len(raw)):
+            rec = np.empty(s.stop - s.start, ss.SAMPLE_RECORD)
+            self._fill_header(rec, SAMPLE_CHANNEL, log_time_ns[s])
+            p = rec["payload"]
+            p["encap"] = ss.CDR_LE_HEADER
+            p["device_time_us"] = device_time_us[s]
+            p["counter"] = counter[s]
+            p["raw"] = raw[s]
+            self._queue(SAMPLE_CHANNEL, rec)
+            if self._ros_imu:
+                self._queue(ROS_IMU_CHANNEL, self._ros_imu_records(raw[s], log_time_ns[s]))
 
     def _ros_imu_records(self, raw: np.ndarray, log_time_ns: np.ndarray) -> np.ndarray:
         """/imu/data: the samples in SI at the nominal sensitivities, stamped with the log time;
@@ -149,17 +148,15 @@ class SessionWriter:
         """Append ground truth: attitude ``q`` (N×4, scalar first), body rate ``omega`` (N×3)."""
         if not self._with_truth:
             raise RuntimeError("SessionWriter was created without with_truth=True")
-        n = len(q)
-        if n == 0:
-            return
-        rec = np.empty(n, ss.TRUTH_RECORD)
-        self._fill_header(rec, TRUTH_CHANNEL, log_time_ns)
-        p = rec["payload"]
-        p["encap"] = ss.CDR_LE_HEADER
-        p["q"] = q
-        p["omega"] = omega
-        p["counter"] = counter
-        self._queue(TRUTH_CHANNEL, rec)
+        for s in self._pieces(TRUTH_CHANNEL, len(q)):
+            rec = np.empty(s.stop - s.start, ss.TRUTH_RECORD)
+            self._fill_header(rec, TRUTH_CHANNEL, log_time_ns[s])
+            p = rec["payload"]
+            p["encap"] = ss.CDR_LE_HEADER
+            p["q"] = q[s]
+            p["omega"] = omega[s]
+            p["counter"] = counter[s]
+            self._queue(TRUTH_CHANNEL, rec)
 
     def write_pose(self, pose: Pose, log_time_ns: int) -> None:
         """Append a pose annotation (a CDR imucal_msgs/msg/Pose message on the pose channel)."""
@@ -260,6 +257,16 @@ class SessionWriter:
         rec["log_time"] = log_time_ns
         rec["publish_time"] = log_time_ns
         self._counts[channel] = seq0 + n
+
+    def _pieces(self, channel: int, n: int) -> Iterator[slice]:
+        """Slices of ``n`` new records cut where the channel's chunks end: the records are built
+        a chunk at a time, in memory the allocator reuses, instead of all at once (a million
+        samples at once meant 61 MB of fresh pages, and 300 MB with ``ros_imu``)."""
+        start, size = 0, self.chunk_samples - self._pending_n[channel]
+        while start < n:
+            yield slice(start, min(n, start + size))
+            start += size
+            size = self.chunk_samples
 
     def _queue(self, channel: int, rec: np.ndarray) -> None:
         self._pending[channel].append(rec)
