@@ -8,6 +8,15 @@ the kernels it calls (module globals, or attributes of a module it names) are co
 put in place of their lazy stand-ins, so numba sees dispatchers. ``prange`` is numba's own,
 imported when a module asks for it.
 
+Inside ``with plain_below(rows)`` a kernel not compiled yet in this process, called on at most
+``rows`` rows (its longest array argument), runs as plain Python instead — its own source,
+interpreted, and the kernels it calls likewise. For a short recording that is faster end to end:
+loading numba and a kernel from its cache costs ≈ 0.5–1 s, interpreting a per-sample loop over a
+few thousand samples tens of milliseconds. The caller chooses it for kernels of plain arithmetic
+that are cheap per sample (``analysis/fuse.py``), whose interpreted result is the compiled one to
+the bit (``tests/test_attitude.py`` runs both). ``IMUCAL_JIT=always`` in the environment turns
+it off (every kernel compiled, as before).
+
 ``cache=True`` needs somewhere to write: beside the source (``__pycache__``) or in the user's
 cache folder. A service account with a read-only installation and HOME has neither, and numba
 then refuses to compile at all ("cannot cache function …"); here the kernel is compiled without
@@ -15,9 +24,31 @@ a cache instead (slower start, same results)."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
 import types
+from collections.abc import Iterator
+from contextvars import ContextVar
 from typing import Any
+
+_plain_rows: ContextVar[int] = ContextVar("imucal_plain_rows", default=0)
+
+
+@contextlib.contextmanager
+def plain_below(rows: int) -> Iterator[None]:
+    """Within: kernels not compiled yet, called on at most ``rows`` rows, run as plain Python
+    (see the module's docstring)."""
+    token = _plain_rows.set(0 if os.environ.get("IMUCAL_JIT") == "always" else int(rows))
+    try:
+        yield
+    finally:
+        _plain_rows.reset(token)
+
+
+def _rows(args: tuple) -> int:
+    """The longest array argument's length (0 for scalars only)."""
+    return max((a.shape[0] for a in args if len(getattr(a, "shape", ())) > 0), default=0)
 
 
 def _compile(f, args: tuple, kwargs: dict):
@@ -61,6 +92,10 @@ class LazyKernel:
         return self._dispatcher
 
     def __call__(self, *args, **kwargs):
+        if self._dispatcher is None:
+            limit = _plain_rows.get()
+            if limit and _rows(args) <= limit:
+                return self.py_func(*args, **kwargs)
         return self.compiled()(*args, **kwargs)
 
     def __getattr__(self, name: str) -> Any:  # signatures, overloads, … of the dispatcher
@@ -87,4 +122,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(name)
 
 
-__all__ = ["LazyKernel", "njit", "prange"]  # noqa: F822 - prange by __getattr__
+__all__ = ["LazyKernel", "njit", "plain_below", "prange"]  # noqa: F822 - prange by __getattr__

@@ -9,6 +9,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from imucal._numba import plain_below
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.compensation import compensation, compensation_euler
 from imucal.algo.attitude.complementary import (
@@ -83,8 +84,38 @@ def _alignment_bias(data: ImuData, notes: list[str], seconds: float = 1.0):
     return start
 
 
+PLAIN_ROWS = 20_000
+"""Recordings of up to this many samples run the accelerometer, gyro and complementary methods
+(rest detection, integration, the filter's recursion) as plain Python, not numba: for a short
+log the loops take milliseconds, numba's import and cache load ≈ 0.5–1 s (issue 19 item 3;
+``imucal/_numba.py``). Same results to the bit (``tests/test_attitude.py``)."""
+
+
+def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
+            notes: list[str]) -> FuseResult:
+    """The accelerometer, gyro and complementary methods."""
+    g, a, t, fs = data.gyro, data.accel, data.t, data.rate_hz
+    if isinstance(s, AccelFuse):
+        return FuseResult("accel", tilt_quaternion(a), None, notes)
+    if isinstance(s, GyroFuse):
+        b = _bias0(data, s.initial_bias, notes)
+        q0 = initial_attitude(a, fs)
+        q = euler_kinematics(g - b, t, q0) if s.kinematics == "euler" else strapdown(g - b, t, q0)
+        return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes)
+    b = _bias0(data, s.initial_bias, notes)
+    k = s.gain_at(fs)
+    if s.time_constant_s is not None:
+        notes.append(f"T = {s.time_constant_s:g} s is K = {k:.6g} at {fs:g} Hz")
+    return FuseResult("complementary", complementary(g - b, a, t, k), None, notes)
+
+
 def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
     """Attitude at every sample by the method ``s`` is the settings of."""
+    return _fuse(data, s, PLAIN_ROWS)
+
+
+def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
+    """:func:`fuse`, the simple methods as plain Python up to ``plain_rows`` samples."""
     if not isinstance(s, FUSE_TYPES):
         raise ImucalError(f"fuse settings must be one of {', '.join(t.__name__ for t in FUSE_TYPES)}"
                           f", not {type(s).__name__}")
@@ -93,19 +124,9 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
         notes = [f"{data.dropped} dropped samples: the filters step over the gaps"]
     else:
         notes = []
-    if isinstance(s, AccelFuse):
-        return FuseResult("accel", tilt_quaternion(a), None, notes)
-    if isinstance(s, GyroFuse):
-        b = _bias0(data, s.initial_bias, notes)
-        q0 = initial_attitude(a, fs)
-        q = euler_kinematics(g - b, t, q0) if s.kinematics == "euler" else strapdown(g - b, t, q0)
-        return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes)
-    if isinstance(s, ComplementaryFuse):
-        b = _bias0(data, s.initial_bias, notes)
-        k = s.gain_at(fs)
-        if s.time_constant_s is not None:
-            notes.append(f"T = {s.time_constant_s:g} s is K = {k:.6g} at {fs:g} Hz")
-        return FuseResult("complementary", complementary(g - b, a, t, k), None, notes)
+    if isinstance(s, (AccelFuse, GyroFuse, ComplementaryFuse)):
+        with plain_below(plain_rows):
+            return _simple(data, s, notes)
     if isinstance(s, CompensationFuse):
         b = _bias0(data, s.initial_bias, notes)
         f = compensation if s.form == "vector" else compensation_euler
@@ -357,9 +378,12 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
             return reference_free_score(data, v, held, scored)
         kind = "reference_free_deg"
     else:
+        # plain Python while all the fits together stay within fuse's PLAIN_ROWS
+        plain_rows = PLAIN_ROWS // (len(values) + 20)
+
         def evaluate(v: float) -> float:
             settings: Any = replace(cast(Any, base), **{field_name: v})
-            r = inclination_rmse_deg(fuse(data, settings).q, q_true)
+            r = inclination_rmse_deg(_fuse(data, settings, plain_rows).q, q_true)
             return float("nan") if r is None else r
         kind = "inclination_rmse_deg"
     memo: dict[float, float] = {}
