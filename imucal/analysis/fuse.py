@@ -250,8 +250,13 @@ def quasi_static(data: ImuData, min_s: float = 0.5) -> np.ndarray:
     g = uniform_filter1d(data.gyro, w, axis=0, mode="nearest")
     a = uniform_filter1d(data.accel, w, axis=0, mode="nearest")
     ok = rest_mask(g, a, data.rate_hz, window_s=0.5, gyro_dps=5.0, acc=0.5)
+    del g, a
     m = max(1, int(round(min_s * data.rate_hz)))
-    d = np.diff(np.concatenate([[0], ok.astype(int), [0]]))
+    d = np.zeros(data.n + 1, np.int8)  # diff of [0, ok, 0]: the runs' starts (+1) and ends
+    if data.n:  # (−1), one byte per sample instead of three int64 arrays (issue 19 item 5)
+        d[0] = ok[0]
+        np.subtract(ok[1:], ok[:-1], out=d[1:data.n], dtype=np.int8)
+        d[data.n] = -int(ok[-1])
     out = np.zeros(data.n, bool)
     for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
         if e0 - s0 >= m:
