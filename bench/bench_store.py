@@ -1,27 +1,34 @@
 """Session store benchmark: imucal's chunk reader against np.load, the mcap library and Parquet.
 
 Builds a session (simulated static MPU-6050 at 1 kHz, so the data compress like real data;
-10 M samples by default), then in fresh processes measures the load time and peak memory of:
+10 M samples by default), then in fresh processes, interleaved round by round, measures the load
+time and peak memory of:
   imucal        read_session (every chunk CRC-checked, records copied once into the output)
   imucal-nocrc  the same with the CRC check switched off (what the check costs)
-  npload        np.load of the same four arrays from .npy files (the floor: one copy from disk)
+  floor         only reading, decompressing and copying each chunk's fields once, on 2 threads
+                (no CRC, no record checks): what is left of imucal's time beyond that floor
+  npload        np.load of the same four arrays from .npy files (one copy from the page cache)
   parquet       pyarrow reading the same arrays from a Parquet file (zstd) to numpy
   mcap          the mcap library's iter_messages over the same file (no payload decoding)
 and, for each chunk compression (none, lz4, zstd levels), the writer's throughput, the file's
-size against the raw arrays, and the load time.
+size against the raw arrays and Parquet, its bytes per sample (chunks, message indexes, the rest)
+and the load time. It ends with every target as a pair and its ratio, and the load average.
 
 Targets: CRC-checked load within 10 % of the unchecked one (issue 18); load ≤ 2.5× np.load,
 file ≤ 0.7× the raw arrays, writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap.
 
-Measured (2-core machine shared by ~8 jobs, so speeds are noisy; sizes are exact), sizes against
-the raw arrays: none 2.27×, lz4 1.55×, zstd-1 1.26×, zstd-3 1.22×, zstd-6 1.22×. Levels above 1
-save ≤ 3 % at 2–5× the write time; zstd-1 saves 19 % against lz4 but loads ~1.3–1.6× slower
-and writes slower. The default stays lz4 (the load and write targets hold with it; the size
-target cannot be met by any level, because the message index records that rosbags needs are
-16 B per sample, 0.47× the raw arrays, outside the compressed chunks); `--compression zstd`
-writes level 1, the best size for its speed.
+Measured, 4 M samples, on the 2-core machine shared with other jobs (load average 5.6–9.6, so
+times are indicative; sizes are exact): load 5.0–6.5× np.load, and 0.96–1.15× the floor (what
+remains beyond decompressing and one copy is within the noise; the floor itself is 4.4–6.8×
+np.load: a chunk decompresses to 61 bytes per sample where the arrays hold 34); CRC check
+within the noise; imucal loads in 0.46–0.48× the time Parquet takes. Sizes against the raw
+arrays: none 2.27×, lz4 1.55×, zstd-1 1.26×, zstd-3 1.22×
+(Parquet 0.52×); the message index records that rosbags and Foxglove need are 16 B per sample,
+0.47× on their own, outside the compressed chunks (docs/session-format.md, "Size"), so 0.7× is
+out of reach. lz4 stays the default (fastest load; zstd-1 loads 2–3× slower for 19 % less);
+writing: lz4 1.4–2.2, zstd-1 1.0–1.2 M samples/s under that load.
 
-    python bench/bench_store.py [--samples N] [--repeat R] [--skip-mcap] [--levels 1,3,6]
+    python bench/bench_store.py [--samples N] [--repeat R] [--rounds K] [--skip-mcap] [--levels 1,3]
 Needs pyarrow (pip install '.[bench]').
 """
 
