@@ -34,11 +34,12 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
      set back to its state when the norm left g, and it, the correction and the motion bias
      updates pause while the gyro carries the attitude — for at most ``disturbance_max_s``,
      after which the accelerometer is trusted again. Back-and-forth motion does not trigger it
-     (its norm keeps coming back to g; it averages out in frame I). The motion updates of the
-     bias pause as soon as the turn condition holds (before it is confirmed: the low-pass is
-     taking in the turn's accelerometer), and after a turn wait ``turn_settle_s`` (the
-     correction then is the drift the gyro accumulated over the turn coming back through the
-     low-pass, not a rate).
+     (its norm keeps coming back to g; it averages out in frame I). What the bias learnt since
+     the norm left g is taken back with the low-pass (it came from the turn's accelerometer);
+     until the turn is confirmed or the condition ends the estimate reported (and its σ) is
+     the one from before it (what it learnt meanwhile is kept only if no turn is confirmed);
+     after the turn the motion updates wait ``turn_settle_s`` (the correction then is the
+     drift the gyro accumulated over the turn coming back through the low-pass, not a rate).
 The attitude at sample k includes that sample's gyro and accelerometer readings.
 
 The compiled loop :func:`_run` (started by :func:`_init_state`, its whole state in one array)
@@ -251,8 +252,8 @@ _QG, _QC, _BS, _PS = 0, 4, 8, 11
 _S1, _S2, _Y, _SN1, _SN2, _SNY = 20, 34, 48, 62, 76, 90
 _RG, _RS, _RA, _RSA, _RD = 104, 107, 110, 113, 116
 _REST_T, _STEADY_T, _DIST_T, _CALM_T, _WZ, _GREF, _TPREV = range(119, 126)
-_SETTLE_T = 126
-STATE_SIZE = 127
+_SNB, _SNP, _SETTLE_T = 126, 129, 138
+STATE_SIZE = 139
 
 
 @njit(cache=True, nogil=True)
@@ -297,6 +298,9 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, state):
         state[_RD + i] = acc0[i]
     state[_GREF] = coef[_G]
     state[_TPREV] = np.nan
+    for i in range(3):
+        state[_SNB + i] = b0[i]
+        state[_SNP + 4 * i] = p0[i]
     state[_SETTLE_T] = np.inf
 
 
@@ -341,6 +345,8 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     wz = state[_WZ]
     g_ref = state[_GREF]
     t_prev = state[_TPREV]
+    snapb = state[_SNB:_SNP].copy()
+    snapp = state[_SNP:_SETTLE_T].copy()
     settle_time = state[_SETTLE_T]
     xin = np.empty(m)
     r0 = np.zeros(3)
@@ -404,10 +410,14 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
         h = 0.5 if dist_time > 0.0 else 1.0  # hysteresis: half the thresholds to stay
         off_g = dist > 0 and nrd - g_ref > h * dist and abs(wz) > h * coef[_TURN]
         out_turn[k] = off_g
-        if off_g and dist_time == 0.0:  # the low-pass as it was when the norm left g
+        if off_g and dist_time == 0.0:  # the low-pass and bias as they were when it left g
             snap1[:] = s1
             snap2[:] = s2
             snapy[:] = y
+            for i in range(3):
+                snapb[i] = b[i]
+                for j in range(3):
+                    snapp[3 * i + j] = P[i, j]
         was = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
         calm_time = 0.0 if off_g else calm_time + dt
         # a turn stays one turn through dips shorter than disturbance_grace_s
@@ -416,10 +426,15 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
         else:
             dist_time = 0.0
         disturbed = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
-        if disturbed and not was:  # confirmed: take back what the low-pass took in since
-            s1[:] = snap1
+        if disturbed and not was:  # confirmed: take back what the low-pass (and the bias
+            s1[:] = snap1            # from the turn's correction) took in since
             s2[:] = snap2
             y[:] = snapy
+            if estimate:
+                for i in range(3):
+                    b[i] = snapb[i]
+                    for j in range(3):
+                        P[i, j] = snapp[3 * i + j]
         if was and not disturbed:
             settle_time = 0.0
         else:
@@ -468,9 +483,8 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                 if qw_ > 1e-6:
                     hx, hy = 0.5 * ey / qw_, -0.5 * ex / qw_  # rotation taking e to z
                     c0, c1 = 2.0 * hx, 2.0 * hy
-                    # the bias learns nothing from a held low-pass, a turn not yet confirmed
-                    # or the settling after one
-                    corrected = dist_time == 0.0 and settle_time >= coef[_SETTLE]
+                    # a held low-pass says nothing of the bias, nor one settling after a turn
+                    corrected = not disturbed and settle_time >= coef[_SETTLE]
                     cw, cx, cy, cz = _mul(qw_, hx, hy, 0.0, cw, cx, cy, cz)
                     nrm = math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
                     cw, cx, cy, cz = cw / nrm, cx / nrm, cy / nrm, cz / nrm
@@ -527,9 +541,14 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                         P[i, j] = 0.5 * (S[i, j] + S[j, i])
         ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
-        for i in range(3):
-            out_b[k, i] = b[i]
-            out_p[k, i] = P[i, i]
+        if estimate and 0.0 < dist_time < coef[_DIST_MIN]:  # a turn pending: as before it
+            for i in range(3):
+                out_b[k, i] = snapb[i]
+                out_p[k, i] = snapp[4 * i]
+        else:
+            for i in range(3):
+                out_b[k, i] = b[i]
+                out_p[k, i] = P[i, i]
     state[_QG], state[_QG + 1], state[_QG + 2], state[_QG + 3] = gw, gx, gy, gz
     state[_QC], state[_QC + 1], state[_QC + 2], state[_QC + 3] = cw, cx, cy, cz
     state[_BS:_PS] = b
@@ -553,6 +572,8 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     state[_CALM_T] = calm_time
     state[_WZ] = wz
     state[_GREF] = g_ref
+    state[_SNB:_SNP] = snapb
+    state[_SNP:_SETTLE_T] = snapp
     state[_SETTLE_T] = settle_time
     if n > 0:
         state[_TPREV] = t[n - 1]
@@ -589,6 +610,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     g_ref = c.gravity_mps2
     y = x0.copy()
     snap = (s1.copy(), s2.copy(), y.copy())
+    snap_bias = (b.copy(), P.copy())
     settle_time = math.inf
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
                                  np.zeros(n, bool), np.zeros(n, bool))
@@ -622,6 +644,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         out.turning[k] = off_g
         if off_g and dist_time == 0.0:
             snap = (s1.copy(), s2.copy(), y.copy())
+            snap_bias = (b.copy(), P.copy())
         window = (c.disturbance_min_s, c.disturbance_min_s + c.disturbance_max_s)
         was = window[0] <= dist_time <= window[1]
         calm_time = 0.0 if off_g else calm_time + dt
@@ -630,6 +653,8 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         disturbed = window[0] <= dist_time <= window[1]
         if disturbed and not was:
             s1, s2, y = snap[0].copy(), snap[1].copy(), snap[2].copy()
+            if estimate:
+                b, P = snap_bias[0].copy(), snap_bias[1].copy()
         settle_time = 0.0 if was and not disturbed else settle_time + dt
         q_g = quat.normalize(quat.multiply(q_g, quat.from_rotvec((gyr[k] - b) * dt)))
         corr = None
@@ -660,7 +685,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             update: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (H, W, e)
             if at_rest:
                 update = np.eye(3), np.full(3, c.w_rest), rg - b
-            elif corr is not None and dist_time == 0.0 and settle_time >= c.turn_settle_s:
+            elif corr is not None and not disturbed and settle_time >= c.turn_settle_s:
                 Hm = y[3:12].reshape(3, 3)
                 em = np.concatenate([-corr / dt + y[12:14], [0.0]]) - Hm @ b
                 update = (Hm, np.array([c.w_motion, c.w_motion, c.w_vertical]),
@@ -672,8 +697,9 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                 P = P - K @ H @ P
                 P = 0.5 * (P + P.T)
         out.q[k] = quat.multiply(q_c, q_g)
-        out.bias[k] = b
-        out.bias_sigma[k] = np.diag(P)
+        pending = estimate and 0.0 < dist_time < c.disturbance_min_s
+        out.bias[k] = snap_bias[0] if pending else b
+        out.bias_sigma[k] = np.diag(snap_bias[1] if pending else P)
     out.bias_sigma = np.sqrt(np.maximum(out.bias_sigma, 0.0))
     return out
 
