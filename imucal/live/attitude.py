@@ -29,6 +29,7 @@ from imucal.algo.attitude.quaternion_filter import (
     _init_state,
     _run,
     initial_variance,
+    start_accel,
     temperature_variance_chunk,
 )
 from imucal.algo.attitude.tilt import initial_attitude
@@ -89,7 +90,7 @@ class LiveAttitude:
             q0 = np.asarray(initial_attitude(accel, self.rate_hz), float)
             start = still_start(gyro, accel, self.rate_hz, self.align_s)
             b0, b0_sigma = (np.zeros(3), None) if start is None else start
-            _init_state(gyro[0], accel[0], self.coef, q0, np.asarray(b0, float),
+            _init_state(gyro[0], start_accel(accel, t), self.coef, q0, np.asarray(b0, float),
                         initial_variance(self.settings, b0_sigma), self.state)
             self.started = True
         n = len(t)

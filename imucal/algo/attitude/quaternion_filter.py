@@ -584,8 +584,10 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                      fixed_bias: np.ndarray | None = None,
                      p_extra: np.ndarray | None = None) -> QuaternionFilterResult:
     """The plain Python version of :func:`_run` over a whole recording (same steps, numpy
-    quaternion helpers and matrices; slow — for the test that keeps the two equal)."""
+    quaternion helpers and matrices; slow — for the test that keeps the two equal), started
+    as run_quaternion_filter starts it (the low-pass and detectors at :func:`start_accel`)."""
     n = len(t)
+    acc0 = start_accel(acc, t)
     c = coef
     bq = np.array(c.biquad)
     estimate = c.estimate_bias and fixed_bias is None
@@ -598,10 +600,10 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         R = quat.to_matrix(q)
         return np.concatenate([a_i, R.ravel(), (R @ bias)[:2]])
 
-    x0 = lp_input(acc[0], q_c, b)
+    x0 = lp_input(acc0, q_c, b)
     s1, s2 = ((1 - bq[0]) * x0, (bq[2] - bq[4]) * x0) if bq[0] > 0 else (x0.copy(), x0.copy())
-    rg, rs, ra, rsa = gyr[0].copy(), gyr[0].copy(), acc[0].copy(), acc[0].copy()
-    rd = acc[0].copy()
+    rg, rs, ra, rsa = gyr[0].copy(), gyr[0].copy(), acc0.copy(), acc0.copy()
+    rd = acc0.copy()
     rest_time = 0.0
     steady_time = 0.0
     dist_time = 0.0
@@ -758,6 +760,14 @@ def temperature_variance_chunk(temp, temp_al, tempco2, tstate, out):
     tstate[1] = 1.0 if t_on else 0.0
 
 
+def start_accel(accel: np.ndarray, t: np.ndarray, seconds: float = 0.5) -> np.ndarray:
+    """The accelerometer the filter's low-pass and detectors start from: the mean over the
+    first ``seconds`` (a single sample carries the motors' vibration, which the low-pass
+    would show for seconds)."""
+    n = max(1, int(np.searchsorted(t, t[0] + seconds)))
+    return np.asarray(accel[:n], float).mean(axis=0)
+
+
 def initial_variance(settings: QuaternionFilterSettings, b0_sigma: np.ndarray | None):
     """The starting bias variances: the alignment's σ² when given, else the prior's."""
     if b0_sigma is None:
@@ -784,7 +794,7 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     accel = np.ascontiguousarray(accel, float)
     coef = QuaternionCoefficients.from_settings(settings, t).as_array()
     state = np.empty(STATE_SIZE)
-    _init_state(gyro[0], accel[0], coef, np.asarray(q0, float),
+    _init_state(gyro[0], start_accel(accel, t), coef, np.asarray(q0, float),
                 np.zeros(3) if b0 is None else np.asarray(b0, float),
                 initial_variance(settings, b0_sigma), state)
     _run(gyro, accel, t, temperature_variance(temp, t, settings),

@@ -3,8 +3,8 @@
 Two zero-lag estimates of the vertical, averaged:
 
   * zero-phase: the gyro is integrated with the offline bias trajectory into a quasi-inertial
-    frame I; the accelerometer, rotated into I, is
-    low-passed forward and backward (``sosfiltfilt``, second-order Butterworth at √2/(2πτ)), and
+    frame I; the accelerometer, rotated into I, is low-passed forward and backward
+    (second-order Butterworth at √2/(2πτ), started at the mean of the first τ), and
     the low-passed vector is turned to vertical at every sample. Linear accelerations average out
     in I; the two-way filter has no lag.
   * forward–backward: the causal quaternion filter run forward, and backward in time, with the
@@ -46,10 +46,16 @@ from imucal.algo.attitude.tilt import initial_attitude
 class SmootherSettings:
     tau_s: float = 3.0
     """Accelerometer low-pass time constant of both estimates, s."""
-    weight_fb: float = 0.3
-    """Weight of the forward–backward estimate in the average (the rest: zero-phase); 0.3
-    from BROAD and three simulated flights (bench/bench_attitude.py), where 0.5 was within
-    2 % in the mean."""
+    weight_fb: float | None = None
+    """Weight of the forward–backward estimate in the average (the rest: zero-phase); None:
+    chosen for the recording by :func:`blend_weight`, at most weight_fb_max."""
+    weight_fb_max: float = 0.3
+    """The largest weight blend_weight may choose: its error model leaves out what an
+    uncalibrated sensor adds (a flight with ±20 deg/s offsets asked for 0.9 where 0 was
+    best); 0.3 is the fixed weight used before, from BROAD and three simulated flights."""
+    gyro_scale_sigma: float = 0.01
+    """Uncertainty of the gyro's scale and cross-axis terms (fraction) that blend_weight
+    assumes: it turns rotation into drift of frame I."""
     bias: QuaternionFilterSettings = QuaternionFilterSettings()
     """The filter whose Kalman bias estimate, run both ways, gives the bias trajectory."""
 
@@ -57,7 +63,10 @@ class SmootherSettings:
 DEFAULT_SMOOTHER = SmootherSettings()
 
 
-def _unit_mean(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
+def _unit_mean(a: np.ndarray, b: np.ndarray, w: float | np.ndarray) -> np.ndarray:
+    w = np.asarray(w, float)
+    if w.ndim:
+        w = w[:, None]
     u = (1 - w) * a + w * b
     return u / np.linalg.norm(u, axis=1, keepdims=True)
 
@@ -108,12 +117,41 @@ def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
     from scipy import signal  # only when the smoother runs (issue 19 item 3)
 
     sos = signal.butter(2, min(fc, 0.45 * rate_hz), fs=rate_hz, output="sos")
-    lp = signal.sosfiltfilt(sos, a_i, axis=0) if len(t) > 12 else a_i
+    lp = _filtfilt(sos, a_i, max(1, int(math.ceil(tau_s * rate_hz)))) if len(t) > 12 else a_i
     return kernels.align_vertical(q_i, np.ascontiguousarray(lp))
 
 
+def _filtfilt(sos: np.ndarray, x: np.ndarray, n0: int) -> np.ndarray:
+    """Forward then backward low-pass of x (N×3) without padding: the forward pass starts
+    steady at the mean of the first n0 samples (one sample, vibrating, would be seen for
+    seconds: 0.82° RMSE over a vibrating still start against 0.04° this way), the backward
+    pass steady at the forward pass's last output."""
+    from scipy import signal
+
+    zi = signal.sosfilt_zi(sos)[:, :, None]
+    y, _ = signal.sosfilt(sos, x, axis=0, zi=zi * x[:n0].mean(axis=0))
+    y, _ = signal.sosfilt(sos, y[::-1], axis=0, zi=zi * y[-1])
+    return y[::-1]
+
+
+def pass_weights(t: np.ndarray, still_first: bool, still_last: bool, tau_s: float
+                 ) -> np.ndarray:
+    """The backward pass's weight against the forward one at every sample (N), by inverse
+    variance: a pass that starts from an alignment at rest is as good from its first sample
+    on; one that starts in motion (its first attitude from an accelerometer that carries the
+    motion) has an error that its low-pass forgets as exp(−t/τ) (the Butterworth's envelope),
+    so its variance is taken as σ²·(1 + R·exp(−2t/τ)) with R = 10⁴ (its start 100× worse
+    than a converged pass), against σ² for a converged one."""
+    def var(ts: np.ndarray, still: bool) -> np.ndarray:
+        return 1.0 if still else 1.0 + 1e4 * np.exp(-2.0 * np.maximum(ts, 0.0) / tau_s)
+
+    vf, vb = var(t - t[0], still_first), var(t[-1] - t, still_last)
+    return np.broadcast_to(vf / (vf + vb), t.shape).astype(float)
+
+
 def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
-    """Average vertical of the quaternion filter run forward and backward in time."""
+    """Average vertical of the quaternion filter run forward and backward in time, weighted
+    by :func:`pass_weights`."""
     qs = QuaternionFilterSettings(tau_s=tau_s)
     qf, _, _ = quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), qs, bias=bias)
     rev = slice(None, None, -1)
@@ -121,8 +159,61 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
     br, _ = _reverse(bias, t)
     qb, _, _ = quaternion_filter(gr, accel[rev], tr, initial_attitude(accel[rev], rate_hz), qs,
                                  bias=br)
-    u = _unit_mean(kernels.up_in_sensor(qf), kernels.up_in_sensor(qb[rev]), 0.5)
+    wb = pass_weights(t, still_start(gyro, accel, rate_hz) is not None,
+                      still_start(gr, accel[rev], rate_hz) is not None, tau_s)
+    u = _unit_mean(kernels.up_in_sensor(qf), kernels.up_in_sensor(qb[rev]), wb)
     return kernels.turn_vertical(qf, u)
+
+
+def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                 bias: np.ndarray, tau_s: float, gyro_scale_sigma: float,
+                 bias_sigma: np.ndarray | None = None, bias_time_s: float = 100.0) -> float:
+    """The weight w of the forward–backward estimate that minimises the expected tilt error.
+
+    In frame I both estimates are linear filters of the accelerometer's direction x (its two
+    components across the mean vertical): the zero-phase one |H|² = 1/(1+Ω⁴), the
+    forward–backward one Re H = (1−Ω²)/(1+Ω⁴) (H the Butterworth low-pass, Ω = ω/ω_c); the
+    blend F = (1 − wΩ²)/(1+Ω⁴). x = v + n: v the drift of frame I (gyro errors), n the linear
+    acceleration over g. The error power ∫|1−F|²S_v + |F|²S_n is quadratic in w; with
+    S_v + S_n = S_x (measured, Welch) its minimum is
+        w = ∫Ω²(S_x − (1+Ω⁴)S_v)/(1+Ω⁴)² / ∫Ω⁴S_x/(1+Ω⁴)²,
+    clipped to [0, 1]. S_v is modelled as the rotation's angle spectrum times the gyro's scale
+    uncertainty σ_k²: S_ω/ω² · σ_k² (a sensor that turns a lot drifts in frame I by its scale
+    error; one that translates little gains from the forward-backward estimate's steeper
+    rejection of linear acceleration near ω_c, one that turns loses by its slower rejection
+    of the drift below it)."""
+    from scipy import signal
+
+    n = len(t)
+    if n < 64 or tau_s <= 0:
+        return 0.0
+    q_i = strapdown(gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    a_i = kernels.rotate(q_i, accel)
+    u = a_i / np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9)
+    m = u.mean(axis=0)
+    if not np.linalg.norm(m) > 0:
+        return 0.0
+    m = m / np.linalg.norm(m)
+    e1 = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(m, e1)
+    x = np.stack([u @ e1, u @ e2], axis=1)
+    seg = min(n, int(60.0 * rate_hz))
+    f, px = signal.welch(x, fs=rate_hz, nperseg=seg, axis=0)
+    _, pg = signal.welch(gyro - bias, fs=rate_hz, nperseg=seg, axis=0)
+    w = 2.0 * math.pi * f[1:]
+    sx = px[1:].sum(axis=1)
+    sv = gyro_scale_sigma ** 2 * pg[1:].sum(axis=1) / w ** 2
+    if bias_sigma is not None:  # the bias error, Gauss–Markov over bias_time_s, integrated
+        sb2 = float(np.mean(np.sum(np.square(bias_sigma[np.isfinite(bias_sigma).all(axis=1)]),
+                                   axis=1))) if np.isfinite(bias_sigma).any() else 0.0
+        sv = sv + 2.0 * sb2 * bias_time_s / (1.0 + (w * bias_time_s) ** 2) / w ** 2 / (2 * math.pi)
+    om2 = (w * tau_s / math.sqrt(2.0)) ** 2  # Ω², ω_c = √2/τ
+    d = (1.0 + om2 ** 2) ** 2
+    den = float(np.sum(om2 ** 2 * sx / d))
+    if not den > 0:
+        return 0.0
+    return float(np.clip(np.sum(om2 * (sx - (1.0 + om2 ** 2) * sv) / d) / den, 0.0, 1.0))
 
 
 def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
@@ -136,8 +227,13 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     t = np.asarray(t, float)
     bias, sigma, turns = offline_bias(gyro, accel, t, rate_hz, settings, temp)
     q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s, turns)
-    if settings.weight_fb > 0:
+    w = settings.weight_fb
+    if w is None:
+        w = min(settings.weight_fb_max, blend_weight(
+            gyro, accel, t, rate_hz, bias, settings.tau_s, settings.gyro_scale_sigma, sigma,
+            settings.bias.bias_forgetting_s))
+    if w > 0:
         q_fb = forward_backward(gyro, accel, t, rate_hz, bias, settings.tau_s)
-        u = _unit_mean(kernels.up_in_sensor(q), kernels.up_in_sensor(q_fb), settings.weight_fb)
+        u = _unit_mean(kernels.up_in_sensor(q), kernels.up_in_sensor(q_fb), w)
         q = kernels.turn_vertical(q, u)
     return (q, bias, sigma) if with_sigma else (q, bias)
