@@ -13,9 +13,12 @@ Inside ``with plain_below(rows)`` a kernel not compiled yet in this process, cal
 interpreted, and the kernels it calls likewise. For a short recording that is faster end to end:
 loading numba and a kernel from its cache costs ≈ 0.5–1 s, interpreting a per-sample loop over a
 few thousand samples tens of milliseconds. The caller chooses it for kernels of plain arithmetic
-that are cheap per sample (``analysis/fuse.py``), whose interpreted result is the compiled one to
-the bit (``tests/test_attitude.py`` runs both). ``IMUCAL_JIT=always`` in the environment turns
-it off (every kernel compiled, as before).
+that are cheap per sample (``analysis/fuse.py``, ``analysis/calibrate.py``), whose interpreted
+result is the compiled one to the bit (``tests/test_startup.py`` runs both). A kernel too slow
+interpreted names a vectorised twin, ``njit(..., plain=twin)`` (same arguments, same outputs to
+rounding, a test beside it keeps them equal); it then decides at every call, also after it was
+compiled, so a result depends only on the input and the caller, not on what ran before in the
+process. ``IMUCAL_JIT=always`` in the environment turns it off (every kernel compiled).
 
 ``cache=True`` needs somewhere to write: beside the source (``__pycache__``) or in the user's
 cache folder. A service account with a read-only installation and HOME has neither, and numba
@@ -69,6 +72,8 @@ class LazyKernel:
 
     def __init__(self, f, args: tuple, kwargs: dict) -> None:
         self.py_func = f
+        kwargs = dict(kwargs)
+        self.plain = kwargs.pop("plain", None)
         self._args, self._kwargs = args, kwargs
         self._dispatcher: Any = None
         functools.update_wrapper(self, f)
@@ -87,26 +92,26 @@ class LazyKernel:
                         if isinstance(w, LazyKernel):
                             setattr(v, attr, w.compiled())
             self._dispatcher = _compile(self.py_func, self._args, self._kwargs)
-            if g.get(self.py_func.__name__) is self:
+            if g.get(self.py_func.__name__) is self and self.plain is None:
                 g[self.py_func.__name__] = self._dispatcher
         return self._dispatcher
 
     def __call__(self, *args, **kwargs):
-        if self._dispatcher is None:
+        if self._dispatcher is None or self.plain is not None:
             limit = _plain_rows.get()
             if limit and _rows(args) <= limit:
-                return self.py_func(*args, **kwargs)
+                return (self.plain or self.py_func)(*args, **kwargs)
         return self.compiled()(*args, **kwargs)
 
     def __getattr__(self, name: str) -> Any:  # signatures, overloads, … of the dispatcher
-        if name.startswith("__") or name in ("py_func", "_args", "_kwargs", "_dispatcher"):
+        if name.startswith("__") or name in ("py_func", "plain", "_args", "_kwargs", "_dispatcher"):
             raise AttributeError(name)
         return getattr(self.compiled(), name)
 
 
 def njit(*args, **kwargs):
     """``numba.njit``, compiled at first call, falling back to no cache when the cache cannot
-    be written."""
+    be written; ``plain=twin``: what runs instead under :func:`plain_below`."""
     if len(args) == 1 and callable(args[0]) and not kwargs:
         return LazyKernel(args[0], (), {})
     return lambda f: LazyKernel(f, args, kwargs)

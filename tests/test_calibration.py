@@ -216,6 +216,25 @@ def test_gyro_integration_fast_equals_reference():
                        integrate_segments_reference(rates, t, starts, ends), atol=1e-13)
 
 
+def test_gyro_integration_twin_equals_the_kernel():
+    """The vectorised twin a short recording runs (plain_below) against the compiled kernel:
+    overlapping, empty, one-step and odd-length segments, fast turns."""
+    from imucal._numba import plain_below
+
+    rng = np.random.default_rng(5)
+    rates = rng.normal(0, 3, (5000, 3))
+    t = np.cumsum(rng.uniform(0.004, 0.006, 5000))
+    starts = np.array([0, 10, 1000, 4999, 7, 7, 2500, 3])
+    ends = np.array([3, 900, 4999, 4999, 8, 7, 3777, 1029])
+    compiled = integrate_segments(rates, t, starts, ends)
+    with plain_below(len(rates)):
+        plain = integrate_segments(rates, t, starts, ends)
+    assert np.allclose(plain, compiled, atol=1e-13) and not np.array_equal(plain, compiled)
+    assert np.array_equal(plain[3], [1.0, 0.0, 0.0, 0.0]) and np.array_equal(plain[5], plain[3])
+    with plain_below(len(rates) - 1):  # one row more than the limit: the kernel
+        assert np.array_equal(integrate_segments(rates, t, starts, ends), compiled)
+
+
 def test_cramer_rao_bound_is_reached():
     rng = np.random.default_rng(7)
     b, s, a = np.array([0.3, -0.2, 0.5]), np.array([1.02, 0.98, 1.01]), np.array([0.01, -0.005, 0.008])

@@ -1,8 +1,10 @@
 """Gyro integration over segments: q ← q ⊗ exp(ω̄·dt) with the step's mean rate ω̄ = (ωₖ+ωₖ₊₁)/2
 (body rates, sensor frame, rad/s; quaternions scalar first).
 
-``integrate_segments`` is compiled with numba (the recursion cannot be vectorised);
-``integrate_segments_reference`` is the plain version a test keeps equal to it.
+``integrate_segments`` is compiled with numba (one step after another); its vectorised twin
+``_integrate_plain`` runs instead for a short recording (``imucal/_numba.py`` ``plain_below``:
+``calibrate`` of a sample log then needs no numba); ``integrate_segments_reference`` is the
+plain, obvious version. Tests keep the three equal.
 """
 
 from __future__ import annotations
@@ -15,7 +17,40 @@ from imucal._numba import njit
 from imucal.algo.quaternion_kernels import q_exp, q_mul
 
 
-@njit(cache=True, nogil=True)
+def _integrate_plain(rates, t, starts, ends, out):
+    """:func:`_integrate` vectorised: every step's exp at once, then each segment's product by
+    pairs — (q₀q₁)(q₂q₃)…, the Hamilton product being associative — in log₂(steps) rounds over
+    all segments together, each padded with identities to a power of two. A quaternion
+    w + x·i + y·j + z·k is held as the pair of complex numbers (w + x·i, y + z·i) (its SU(2)
+    matrix's first row), so a ⊗ b is (αa·αb − βa·conj(βb), αa·βb + βa·conj(αb)): six array
+    operations a round. Equal to the kernel to rounding (≈ 1e-16, not to the bit: the products
+    are grouped otherwise)."""
+    n_seg = len(starts)
+    if n_seg == 0:
+        return
+    steps = np.maximum(ends - starts, 0)
+    width = 1 << max(int(steps.max()) - 1, 0).bit_length()
+    j = np.arange(width)
+    used = j[None, :] < steps[:, None]
+    k = (starts[:, None] + j[None, :])[used]
+    r = (0.5 * (rates[1:] + rates[:-1]) * np.diff(t)[:, None])[k]
+    ang = np.sqrt(r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1] + r[:, 2] * r[:, 2])
+    big = ang > 1e-12
+    s = np.where(big, np.sin(0.5 * ang) / np.where(big, ang, 1.0), 0.5 - ang * ang / 48.0)
+    al = np.ones((n_seg, width), complex)
+    be = np.zeros((n_seg, width), complex)
+    al[used] = np.cos(0.5 * ang) + 1j * (s * r[:, 0])
+    be[used] = s * r[:, 1] + 1j * (s * r[:, 2])
+    while al.shape[1] > 1:
+        a1, a2, b1, b2 = al[:, 0::2], al[:, 1::2], be[:, 0::2], be[:, 1::2]
+        al, be = a1 * a2 - b1 * b2.conj(), a1 * b2 + b1 * a2.conj()
+    al, be = al[:, 0], be[:, 0]
+    norm = np.sqrt(al.real * al.real + al.imag * al.imag + be.real * be.real + be.imag * be.imag)
+    out[:, 0], out[:, 1], out[:, 2], out[:, 3] = (al.real / norm, al.imag / norm, be.real / norm,
+                                                  be.imag / norm)
+
+
+@njit(cache=True, nogil=True, plain=_integrate_plain)
 def _integrate(rates, t, starts, ends, out):
     for s in range(starts.shape[0]):
         qw, qx, qy, qz = 1.0, 0.0, 0.0, 0.0

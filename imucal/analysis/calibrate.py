@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from imucal import mpu6050
+from imucal._numba import plain_below
 from imucal.algo import gravity as grav
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
@@ -325,9 +326,21 @@ def _ref_temperature(data: ImuData, ivs: list[StillInterval]) -> tuple[dict | No
     return {"mean": float(tt.mean()), "min": float(tt.min()), "max": float(tt.max())}, ref
 
 
+PLAIN_ROWS = 20_000
+"""Kernels called on at most this many samples (a still interval's clipped means, the moves'
+gyro integration) run as plain Python / their vectorised twin, not numba: for a sample log that
+takes milliseconds where numba's import and cache load take 0.5–1 s (issue 19 item 3;
+``imucal/_numba.py``)."""
+
+
 def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION,
               ) -> CalibrationResult:
     """Calibrate accelerometer and gyro from a session with still poses (SI units in)."""
+    with plain_below(PLAIN_ROWS):
+        return _calibrate(data, settings)
+
+
+def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResult:
     g, g_source = resolve_gravity(settings)
     warnings: list[str] = []
     det = detect_intervals(data, settings, g)
