@@ -216,6 +216,29 @@ def file_parts(path: Path) -> dict[str, int]:
     return out
 
 
+def crc_seconds(path: Path) -> float:
+    """CPU seconds (this thread, best of 3) to CRC-32 every chunk's decompressed records, as the
+    reader does: the check's cost measured apart from the load, so less shaken by other jobs."""
+    from imucal.session import records as mr
+
+    src = mr.PreadFile(path)
+    start, _, _ = mr.parse_footer(src)
+    data = []
+    for op, body, ln in mr.iter_records(src, start, src.size - 8 - mr.FOOTER_SIZE):
+        if op == mr.OP_CHUNK_INDEX:
+            off, length = mr.parse_chunk_index(src.read(body, ln))
+            ch = mr.parse_chunk(memoryview(src.read(off + 9, length - 9)))
+            data.append(mr.decompress(ch.data, ch.compression, ch.uncompressed_size))
+    src.close()
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.thread_time()
+        for d in data:
+            mr.crc32(d)
+        best = min(best, time.thread_time() - t0)
+    return best
+
+
 def verdict(value: float, target: float, below: bool = True) -> str:
     ok = value <= target if below else value >= target
     return f"(target {'≤' if below else '≥'} {target:g}: {'met' if ok else 'NOT met'})"
@@ -289,6 +312,9 @@ def main() -> None:
           f"{best['imucal'] / best['floor']:.2f}× that floor")
     print(f"  CRC    checked {best['imucal']:.3f} s vs unchecked {best['imucal-nocrc']:.3f} s: "
           f"{r_crc:.3f}× {verdict(r_crc, 1.10)}")
+    crc_s = crc_seconds(path)
+    print(f"         the CRC-32 of every chunk's records alone takes {crc_s:.3f} s of CPU in this "
+          f"process = {crc_s / best['imucal']:.1%} of the checked load (steadier than the ratio)")
     print(f"  file   {DEFAULT_COMPRESSION} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "
           f"{size / raw_b:.3f}× {verdict(size / raw_b, 0.7)}; vs Parquet (zstd) "
           f"{pq_size / 1e6:.1f} MB: {size / pq_size:.2f}× (Parquet/raw {pq_size / raw_b:.2f}×)")
