@@ -313,7 +313,7 @@ def main() -> None:
     print(f"  CRC    checked {best['imucal']:.3f} s vs unchecked {best['imucal-nocrc']:.3f} s: "
           f"{r_crc:.3f}× {verdict(r_crc, 1.10)}")
     crc_s = crc_seconds(path)
-    print(f"         the CRC-32 of every chunk's records alone takes {crc_s:.3f} s of CPU in this "
+    print(f"         the CRC-32 of every chunk's records alone takes {crc_s * 1e3:.1f} ms of CPU in this "
           f"process = {crc_s / best['imucal']:.1%} of the checked load (steadier than the ratio)")
     print(f"  file   {DEFAULT_COMPRESSION} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "
           f"{size / raw_b:.3f}× {verdict(size / raw_b, 0.7)}; vs Parquet (zstd) "
