@@ -22,10 +22,10 @@ times are indicative; sizes are exact): load 5.0–6.5× np.load, and 0.96–1.1
 remains beyond decompressing and one copy is within the noise; the floor itself is 4.4–6.8×
 np.load: a chunk decompresses to 61 bytes per sample where the arrays hold 34); CRC check
 within the noise; imucal loads in 0.46–0.48× the time Parquet takes. Sizes against the raw
-arrays: none 2.27×, lz4 1.55×, zstd-1 1.26×, zstd-3 1.22×
+arrays: none 2.27×, lz4 1.53× (1.55× with linked LZ4 blocks), zstd-1 1.26×, zstd-3 1.22×
 (Parquet 0.52×); the message index records that rosbags and Foxglove need are 16 B per sample,
 0.47× on their own, outside the compressed chunks (docs/session-format.md, "Size"), so 0.7× is
-out of reach. lz4 stays the default (fastest load; zstd-1 loads 2–3× slower for 19 % less);
+out of reach. lz4 stays the default (fastest load; zstd-1 loads 2–3× slower for 18 % less);
 writing: lz4 1.4–2.2, zstd-1 1.0–1.2 M samples/s under that load.
 
     python bench/bench_store.py [--samples N] [--repeat R] [--rounds K] [--skip-mcap] [--levels 1,3]

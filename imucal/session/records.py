@@ -176,7 +176,9 @@ def compress(data: bytes, compression: str) -> bytes:
     if compression == "lz4":
         import lz4.frame
 
-        return lz4.frame.compress(data, compression_level=0, store_size=True)
+        # Independent blocks: 2.5–5 % smaller than linked ones on these records, at the same
+        # speed both ways (docs/session-format.md, "Size"); every LZ4 frame decoder reads them.
+        return lz4.frame.compress(data, compression_level=0, block_linked=False, store_size=True)
     if compression == "zstd":
         import zstandard
 
