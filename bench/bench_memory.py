@@ -1,15 +1,20 @@
-"""Peak memory benchmark (issue 19 item 5): peak RSS of ``report``, ``drift`` and ``calibrate`` on
-a 1 kHz session, in fresh processes, in bytes per sample above a bare interpreter that imported
-numpy, against the arrays the load decodes (t, accel, gyro, temp: 64 B per sample; a simulated
-session also decodes its ground truth, q and ω: 56 B more).
+"""Peak memory benchmark (issue 19 item 5): the peak RSS of every analysis command (report, drift,
+calibrate, fuse, tempcal; export for item 1) on a 1 kHz session, each in a fresh process,
+against the bytes of the arrays the load decodes, measured on the loaded data: t, accel, gyro,
+temp (64 B per sample), and a simulated session's ground truth q and ω (56 B more).
 
-Each command also runs on a session a fifth as long: the difference of the two peaks over the
-difference of the sample counts is the per-sample cost without the fixed one (the imported
-libraries: numba/LLVM, scipy, … ≈ 150–250 MB), which is what grows with the recording.
+Two figures per command:
+- whole process: peak RSS above a bare interpreter that imported numpy, per sample — this
+  includes the libraries' fixed cost (numba/LLVM, scipy, … ≈ 150–250 MB);
+- per added sample: each command also runs on a session a fifth as long, and the difference of
+  the two peaks over the difference of the sample counts is what grows with the recording
+  (what decides how long a recording fits in memory).
+Each is given against the decoded arrays with the truth (what this session decodes) and
+without it (what a real recording decodes: 64 B per sample).
 
-Target: peak ≤ 3× the decoded arrays (1 h at 1 kHz ≈ 3.6 M samples: --samples 3600000).
+Target: peak ≤ 3× the decoded arrays, for 1 h at 1 kHz (the default, 3.6 M samples).
 
-    python bench/bench_memory.py [--samples N]
+    python bench/bench_memory.py [--samples N] [--only drift report ...]
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import time
 from pathlib import Path
 
 WORK = Path(__file__).resolve().parent / "_work"
+TARGET = 3.0
 
 
 def peak(cmd: list[str]) -> tuple[int, float]:
@@ -34,63 +40,83 @@ def peak(cmd: list[str]) -> tuple[int, float]:
     return ru.ru_maxrss * 1024, time.perf_counter() - t0
 
 
-def sessions(n: int) -> tuple[Path, Path]:
+def sessions(n: int) -> dict[str, Path]:
+    """Still (report, drift, fuse, export), poses (calibrate), warm-up (tempcal): n samples."""
     WORK.mkdir(exist_ok=True)
     py = [sys.executable, "-m", "imucal", "simulate"]
-    static = WORK / f"mem_static_{n}.mcap"
-    if not static.exists():
-        subprocess.run([*py, "static", "-o", str(static), "--rate", "1000", "--duration",
-                        str(n / 1000.0), "--seed", "1"], check=True, stdout=subprocess.DEVNULL)
-    poses = WORK / f"mem_multi_{n}.mcap"
-    if not poses.exists():  # 26 poses with moves between them, held long enough to make n
-        subprocess.run([*py, "multi-position", "-o", str(poses), "--rate", "1000", "--poses",
-                        "26", "--samples-per-pose", str(max(400, n // 30)), "--seed", "2"],
-                       check=True, stdout=subprocess.DEVNULL)
-    return static, poses
+    out = {"static": WORK / f"mem_static_{n}.mcap", "poses": WORK / f"mem_multi_{n}.mcap",
+           "warm": WORK / f"mem_warm_{n}.mcap"}
+    args = {"static": ["static", "--duration", str(n / 1000.0), "--seed", "1"],
+            # 26 poses with moves between them, held long enough to make n
+            "poses": ["multi-position", "--poses", "26", "--samples-per-pose",
+                      str(max(400, n // 30)), "--seed", "2"],
+            "warm": ["warm-up", "--duration", str(n / 1000.0), "--seed", "3"]}
+    for k, path in out.items():
+        if not path.exists():
+            subprocess.run([*py, *args[k], "-o", str(path), "--rate", "1000"], check=True,
+                           stdout=subprocess.DEVNULL)
+    return out
 
 
-def count(path: Path) -> tuple[int, bool]:
-    from imucal.session.reader import read_session
+def decoded_bytes(path: Path) -> tuple[int, int, int]:
+    """(samples, bytes of t/accel/gyro/temp, bytes of the truth arrays) as the loader decodes."""
+    from imucal.io.load import load_imu
 
-    s = read_session(path)
-    return s.samples, s.truth is not None
+    d = load_imu(path)
+    base = d.t.nbytes + d.accel.nbytes + d.gyro.nbytes + (d.temp.nbytes if d.temp is not None
+                                                           else 0)
+    truth = sum(a.nbytes for a in (d.truth_q, d.truth_omega) if a is not None)
+    return d.n, base, truth
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--samples", type=int, default=1_000_000)
+    ap.add_argument("--samples", type=int, default=3_600_000)
+    ap.add_argument("--only", nargs="*", help="commands to run (default: all)")
     a = ap.parse_args()
     py = [sys.executable, "-m", "imucal"]
     bare, _ = peak([sys.executable, "-c", "import numpy"])
 
-    def cases(static: Path, poses: Path) -> dict[str, tuple[Path, list[str]]]:
+    def out(name: str) -> str:
+        return str(WORK / name)
+
+    def cases(s: dict[str, Path]) -> dict[str, tuple[Path, list[str]]]:
+        st = str(s["static"])
         return {
-            "report": (static, [*py, "report", str(static), "-o", str(WORK / "mem_report.html")]),
-            "report -o csv": (static, [*py, "report", str(static), "-o", str(WORK / "mem.csv")]),
-            "drift": (static, [*py, "drift", str(static), "--json"]),
-            "calibrate": (poses, [*py, "calibrate", str(poses), "-o",
-                                  str(WORK / "mem_cal.json")]),
+            "report": (s["static"], [*py, "report", st, "-o", out("mem_report.html")]),
+            "report -o csv": (s["static"], [*py, "report", st, "-o", out("mem.csv")]),
+            "drift": (s["static"], [*py, "drift", st, "--json"]),
+            "calibrate": (s["poses"], [*py, "calibrate", str(s["poses"]), "-o",
+                                       out("mem_cal.json")]),
+            "fuse": (s["static"], [*py, "fuse", st, "-o", out("mem_fuse.csv")]),
+            "tempcal": (s["warm"], [*py, "tempcal", str(s["warm"]), "-o",
+                                    out("mem_tempcal.json")]),
+            "export": (s["static"], [*py, "export", st, "-o", out("mem_export.csv")]),
         }
 
-    big, small = cases(*sessions(a.samples)), cases(*sessions(a.samples // 5))
-    print(f"peak RSS above a bare `import numpy` ({bare / 1e6:.0f} MB); one run each")
-    for name in big:
+    big, small = cases(sessions(a.samples)), cases(sessions(a.samples // 5))
+    names = [k for k in big if not a.only or k in a.only]
+    print(f"peak RSS above a bare `import numpy` ({bare / 1e6:.0f} MB), one run each; "
+          f"'decoded' is measured on the loaded arrays (target ≤ {TARGET:g}×)")
+    print(f"{'command':14s} {'samples':>9s} {'peak':>8s} {'B/sample':>9s} {'×dec+truth':>10s} "
+          f"{'×dec':>6s} | {'added B/s':>9s} {'×dec+truth':>10s} {'×dec':>6s} {'wall':>6s}")
+    for name in names:
         res = []
         for src, cmd in (small[name], big[name]):
-            for f in ("mem_report.html", "mem.csv", "mem_cal.json"):
+            for f in ("mem_report.html", "mem.csv", "mem_cal.json", "mem_fuse.csv",
+                      "mem_tempcal.json", "mem_export.csv"):
                 (WORK / f).unlink(missing_ok=True)
-            n, truth = count(src)
+            n, base_b, truth_b = decoded_bytes(src)
             m, wall = peak(cmd)
-            res.append((n, m, wall))
-        (n0, m0, _), (n, m, wall) = res
-        decoded = 64 + (56 if truth else 0)
+            res.append((n, m, wall, base_b / n, truth_b / n))
+        (n0, m0, *_), (n, m, wall, dec, tru) = res
         per = (m - bare) / n
         marginal = (m - m0) / (n - n0)
-        print(f"  {name:14s} {n:9d} samples  peak {m / 1e6:6.0f} MB  {per:6.1f} B/sample = "
-              f"{per / decoded:4.2f}× decoded ({decoded} B/sample"
-              f"{' incl. truth' if truth else ''}), {per / 64:4.2f}× the samples' 64 B; "
-              f"per added sample {marginal:6.1f} B = {marginal / decoded:4.2f}× decoded, "
-              f"{marginal / 64:4.2f}× 64 B   ({wall:.1f} s; target ≤ 3×)")
+        verdict = "ok" if marginal <= TARGET * (dec + tru) else "OVER"
+        print(f"{name:14s} {n:9d} {m / 1e6:6.0f}MB {per:9.1f} {per / (dec + tru):10.2f} "
+              f"{per / dec:6.2f} | {marginal:9.1f} {marginal / (dec + tru):10.2f} "
+              f"{marginal / dec:6.2f} {wall:5.1f}s  {verdict}", flush=True)
+    print(f"decoded per sample: {dec:.0f} B (t, accel, gyro, temp) + {tru:.0f} B truth")
 
 
 if __name__ == "__main__":

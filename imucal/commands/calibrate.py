@@ -142,7 +142,7 @@ def calibrate_cmd(
         use_annotations=not no_annotations,
     )
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range,
-                      imu=imu, topic=topic)
+                      imu=imu, topic=topic, truth=False)
     result = calibrate(data, settings)
     obj = result.to_json()
     from imucal.logs.common import calibration_in_frd, is_frd_log

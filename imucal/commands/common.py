@@ -88,11 +88,18 @@ GYRO_RANGE = DEFAULT_CSV_UNITS.gyro_range
 def load_input(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_UNIT,
                accel_range: int = ACCEL_RANGE, gyro_range: int = GYRO_RANGE,
                calibration: Path | None = None, imu: int | None = None,
-               topic: str | None = None) -> ImuData:
+               topic: str | None = None, truth: bool = True) -> ImuData:
     """Load a session, flight log or contract CSV with the shared unit and source options (and
-    calibration); a flight log's damage (truncation, corrupt parts) is printed as warnings."""
-    return load_input_and_session(path, accel_unit, gyro_unit, accel_range, gyro_range,
+    calibration); a flight log's damage (truncation, corrupt parts) is printed as warnings.
+    ``truth=False``: a command that never looks at a simulated session's ground truth lets it
+    go with the session (56 B per sample; issue 19 item 5)."""
+    data = load_input_and_session(path, accel_unit, gyro_unit, accel_range, gyro_range,
                                   calibration, imu, topic)[0]
+    if not truth and data.truth_q is not None:
+        from dataclasses import replace
+
+        data = replace(data, truth_q=None, truth_omega=None)
+    return data
 
 
 def load_input_and_session(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_UNIT,

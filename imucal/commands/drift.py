@@ -73,7 +73,7 @@ def drift_cmd(
     check_outputs({"--kalibr": kalibr}, [session, calibration])
     settings = DriftSettings(clip=ClipSettings(window, clip, basic.value), tau_spacing=tau.value)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
-                      imu=imu, topic=topic)
+                      imu=imu, topic=topic, truth=False)
     result = drift(data, settings)
     for w in result.warnings:
         warn(w)

@@ -60,7 +60,7 @@ def export_cmd(
         raise ImucalError(f"--frame {frame!r}: give sensor or log")
     check_outputs({"-o": output, "--reference": reference}, [session, calibration])
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
-                      imu=imu, topic=topic)
+                      imu=imu, topic=topic, truth=reference is not None)
     from dataclasses import replace
 
     from imucal.logs.common import FRD_TO_SENSOR, is_frd_log

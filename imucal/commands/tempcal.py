@@ -137,7 +137,7 @@ def tempcal_cmd(
         data = None  # the TCLR records are the input: no samples loaded
     else:
         data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, imu=imu,
-                          topic=topic)
+                          topic=topic, truth=False)
         result = tempcal(data, settings, static, static_json)
         log_accel_id, log_gyro_id = px4_device_ids(data)
     px4_accel_id = log_accel_id if px4_accel_id is None else px4_accel_id

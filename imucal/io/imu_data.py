@@ -127,11 +127,21 @@ def from_session(session: Session, name: str = "") -> ImuData:
     truth = session.truth
     truth_q: np.ndarray | None = None
     truth_omega: np.ndarray | None = None
-    tc = _unwrap_like(truth.counter, counter) \
-        if truth is not None and session.samples else None
-    if truth is not None and tc is not None and len(tc) == len(counter) \
+    if truth is not None and session.samples and len(truth.counter) == len(session.counter) \
+            and np.array_equal(truth.counter, session.counter):
+        # truth for every sample, in order: the session's own arrays, not a copy (item 5).
+        # Equal raw counters unwrap alike, so this is the test below without unwrapping the
+        # truth's counter into a session-sized int64 array (the load's peak, issue 19 item 5)
+        tc = None
+        truth_q = truth.q.astype(np.float64, copy=False)
+        truth_omega = truth.omega.astype(np.float64, copy=False)
+    else:
+        tc = _unwrap_like(truth.counter, counter) \
+            if truth is not None and session.samples else None
+    if truth_q is not None:
+        pass
+    elif truth is not None and tc is not None and len(tc) == len(counter) \
             and np.array_equal(tc, counter):
-        # truth for every sample, in order: the session's own arrays, not a copy (item 5)
         truth_q = truth.q.astype(np.float64, copy=False)
         truth_omega = truth.omega.astype(np.float64, copy=False)
     elif truth is not None and tc is not None:
