@@ -237,7 +237,8 @@ def _dask_defaults(files: list[Path], options: dict[str, Any], w: int,
         b_task = _per_task(before)
         print(f"Dask's default workers ({_load()}), {len(files)} files:")
         print(f"  MALLOC_TRIM_THRESHOLD_={before['results'][0]['bench']['env']}, not undone: "
-              f"{_fmt(b_task)} ({b_task['s'] / s_task['s']:.2f}× in-process); wall {t_before:.2f} s")
+              f"{_fmt(b_task)} ({b_task['cpu'] / s_task['cpu']:.2f}× the CPU in-process); "
+              f"wall {t_before:.2f} s")
         with Client(cluster.scheduler_address) as client:  # new processes: restore is once each
             client.restart()
         run_batch("calibrate", files[:w], options, s, task=_measured_task)
@@ -246,7 +247,7 @@ def _dask_defaults(files: list[Path], options: dict[str, Any], w: int,
         a_task = _per_task(after)
         states = {r["bench"]["malloc"] for r in after["results"]}
         print(f"  undone by the task ({', '.join(sorted(states))}): {_fmt(a_task)} "
-              f"({a_task['s'] / s_task['s']:.2f}× in-process); wall {t_after:.2f} s")
+              f"({a_task['cpu'] / s_task['cpu']:.2f}× the CPU in-process); wall {t_after:.2f} s")
     finally:
         cluster.close()
         if env_before is None:  # the nanny put Dask's setting into this process's environment
