@@ -9,12 +9,15 @@ imucal's parameters are its defaults (chosen on the simulator and on principle: 
 VQF's default accelerometer time constant, T = 5 s for the compensation scheme from the
 simulated-flight sweep); nothing is tuned per trial.
 
-    python bench/bench_attitude.py [--no-ahrs] [--speed-samples 1000000] [--seeds 1,2,3]
+    python bench/bench_attitude.py [--no-ahrs] [--speed-samples 1000000] [--seeds 0,1,2,3,4,5]
 
 Bias error: the largest |estimate − truth| of any axis after the first 10 s (the simulator's
 truth: its drawn bias and temperature coefficient at the sensor's temperature, less the
-calibration applied; BROAD: the mean of gyro − optical rate over the trial). Yaw drift: the
-largest heading error against the truth over the recording (6 axes have no heading reference).
+calibration applied; BROAD: the mean of gyro − optical rate over the trial). "Right or
+abstains": at every such sample and axis |error| < max(5 mrad/s, 2σ) — within the target, or
+the filter's own 1σ says it does not know to within it (a warming sensor's vertical axis in
+level flight, which nothing in 6 axes observes). Yaw drift: the largest heading error against
+the truth over the recording (6 axes have no heading reference).
 """
 
 from __future__ import annotations
@@ -85,6 +88,12 @@ def broad(use_ahrs: bool) -> None:
     bc = np.mean(best_compl, axis=0)
     print(f"best-tuned complementary (K grid 0.9…0.998, chosen on BROAD itself): "
           f"{bc.min():.3f}° — compensation 3rd order: {mean['compensation 3rd']:.3f}°")
+    print("per trial: smoother ≤ offline VQF, quaternion ≤ 1.1 × VQF")
+    for name, row in rows:
+        s, vo = row["smoother"], row["vqf (offline)"]
+        q, v = row["quaternion"], row["vqf (online)"]
+        print(f"  {name[:34]:34s} {'yes' if s <= vo else 'NO ':3s} ({s / vo:.4f})  "
+              f"{'yes' if q <= 1.1 * v else 'NO ':3s} ({q / v:.4f})")
     print(f"targets: smoother {mean['smoother']:.3f} < VQF offline {mean['vqf (offline)']:.3f}: "
           f"{mean['smoother'] < mean['vqf (offline)']}; quaternion {mean['quaternion']:.3f} ≤ "
           f"1.1 × VQF online {mean['vqf (online)']:.3f}: "
@@ -167,6 +176,15 @@ def _bias_error(bias, t: np.ndarray, truth: np.ndarray) -> float | None:
     return float(np.abs(np.asarray(bias)[sel] - truth[sel]).max())
 
 
+def _right_or_abstains(r, t: np.ndarray, truth: np.ndarray) -> bool | None:
+    """|error| < max(5 mrad/s, 2σ) at every sample after the first 10 s and every axis."""
+    if r.bias is None or r.bias_sigma is None or np.ndim(r.bias) != 2:
+        return None
+    sel = t > t[0] + 10.0
+    e = np.abs(np.asarray(r.bias)[sel] - truth[sel])
+    return bool(np.all(e < np.maximum(0.005, 2.0 * np.asarray(r.bias_sigma)[sel])))
+
+
 def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None) -> dict:
     row = {}
     for m in COMPARED:
@@ -174,7 +192,8 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None) -> d
         r = fuse(d, fuse_settings(m))
         el = time.perf_counter() - t0
         row[m] = (inclination_rmse_deg(r.q, q_true, mask), _yaw_drift_deg(r.q, q_true),
-                  _bias_error(r.bias, d.t, truth_bias), d.n / el)
+                  _bias_error(r.bias, d.t, truth_bias), d.n / el,
+                  _right_or_abstains(r, d.t, truth_bias))
     return row
 
 
@@ -185,7 +204,7 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
     for name, row in rows:
         cells = []
         for m in COMPARED:
-            rm, yw, be, _ = row[m]
+            rm, yw, be, _, _ = row[m]
             cells.append(f"{rm:6.2f} {yw:6.1f} " + (f"{be * 1e3:6.2f}" if be is not None
                                                    else f"{'—':>6s}"))
         print(f"{name[:28]:28s} " + " ".join(f"{c:>24s}" for c in cells))
@@ -195,14 +214,20 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
         q, v, s, vo = row["quaternion"][0], row["vqf"][0], row["smoother"][0], \
             row["vqf-offline"][0]
         ok = (q <= 1.1 * v, s <= vo, row["quaternion"][1] <= row["vqf"][1],
-              (row["quaternion"][2] or 0) <= 0.005, (row["smoother"][2] or 0) <= 0.005)
+              (row["quaternion"][2] or 0) <= 0.005, (row["smoother"][2] or 0) <= 0.005,
+              row["quaternion"][4] is not False, row["smoother"][4] is not False)
         checks.append((name, ok))
-        worst[name] = (q / v, s / vo)
+        worst[name] = (q / v, s / vo, row["quaternion"][1], row["vqf"][1])
     print("targets per case (quaternion ≤ 1.1×VQF, smoother ≤ offline VQF, quaternion yaw ≤ "
-          "VQF yaw, quaternion / smoother bias ≤ 5 mrad/s):")
+          "VQF yaw, quaternion / smoother bias ≤ 5 mrad/s, quaternion / smoother bias right "
+          "or abstains):")
     for name, ok in checks:
-        print(f"  {name[:28]:28s} " + " ".join("yes" if x else "NO" for x in ok)
-              + f"   ratios q/VQF {worst[name][0]:.2f}, smoother/offline {worst[name][1]:.2f}")
+        w = worst[name]
+        print(f"  {name[:28]:28s} " + " ".join("yes" if x else "NO " for x in ok)
+              + f"   ratios q/VQF {w[0]:.2f}, smoother/offline {w[1]:.2f}, yaw {w[2]:.1f}° vs "
+              f"VQF {w[3]:.1f}°")
+    print("  met in " + ", ".join(f"{sum(c[1][i] for c in checks)}/{len(checks)}" for i in
+                                  range(len(checks[0][1]))) + " cases")
     speeds = {m: np.mean([row[m][3] for _, row in rows]) for m in COMPARED}
     print("  mean speed, M samples/s: " + ", ".join(f"{m} {v / 1e6:.2f}" for m, v in
                                                    speeds.items()))
@@ -333,7 +358,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--no-ahrs", action="store_true")
     ap.add_argument("--speed-samples", type=int, default=1_000_000)
-    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--seeds", default="0,1,2,3,4,5")
     ap.add_argument("--only", default="", help="comma list of sections: broad, broad-bias, "
                     "sim, sweep, preflight, speed, free")
     a = ap.parse_args()

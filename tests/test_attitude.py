@@ -174,6 +174,11 @@ def test_broad_benchmark_targets():
                 fuse(d, fuse_settings("complementary", gain=k)).q, q_true, mask))
     mean = {k: float(np.mean(v)) for k, v in res.items()}
     assert mean["quaternion"] <= 1.10 * mean["vqf"], mean
+    # per trial: the quaternion filter within 1.1 × VQF, the smoother within 0.5 % of offline
+    # VQF (9 of the 10 at or below it; trial 32 0.374° against 0.373°)
+    for q, v, s, vo in zip(res["quaternion"], res["vqf"], res["smoother"], res["vqf-offline"],
+                           strict=True):
+        assert q <= 1.1 * v and s <= 1.005 * vo, (q, v, s, vo)
     assert mean["smoother"] < mean["vqf-offline"], mean
     assert mean["compensation"] < min(np.mean(v) for v in compl.values()), mean
 
@@ -470,3 +475,86 @@ def test_preflight_refuses_a_flight(flight_session):
     r = run_cli("calibrate", flight_session, "--method", "preflight", check=False)
     assert r.returncode == 2
     assert_one_line_error(r, "standing still")
+
+
+def _calibrated_with_truth(path, offset_dps: float = 0.3):
+    """A simulated session calibrated with its true errors but the gyro bias left
+    ``offset_dps`` off on every axis, and the residual bias' truth over time (its drawn
+    temperature coefficient at the sensor's temperature, 5 s mean) — as bench_attitude.py."""
+    from scipy.ndimage import uniform_filter1d
+
+    from imucal.io.calibration_file import Calibration, apply_calibration
+
+    d0 = load_imu(path)
+    tp = d0.truth_params
+    off = np.radians(offset_dps) * np.ones(3)
+    m = np.array(tp["gyro_calibration"]["matrix"])
+    d = apply_calibration(d0, Calibration(
+        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
+        np.array(tp["gyro_bias"]) + off, m, 9.81))
+    temp = uniform_filter1d(d0.temp, int(5 * d0.rate_hz), mode="nearest")
+    truth = (np.array(tp["gyro_tempco"])[None] * (temp - tp["temp_ref_c"])[:, None] - off) @ m.T
+    return d, truth
+
+
+def _yaw_drift_deg(q, q_true):
+    e = quat.multiply(q, quat.conjugate(q_true))
+    y = np.degrees(np.unwrap(quat.to_euler(e)[2]))
+    return float(np.abs(y - y[0]).max())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 3])
+def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
+    """A whole drone flight (3 min, 1.5 g rotor vibration, 6 °C warming, coordinated turns,
+    hovers turning in yaw), calibrated but 0.3 deg/s off: against the simulator's truth the
+    bias estimate is right (within 0.005 rad/s) or its σ says it is not known that well
+    (|error| < 2σ: the vertical axis drifting with the warm-up in level flight, which 6 axes
+    do not observe, seed 1); the smoother's within 0.005 rad/s; the quaternion filter's
+    horizontal axes within 0.005 rad/s; inclination quaternion ≤ 1.1 × VQF, smoother ≤
+    offline VQF, yaw drift of the quaternion filter ≤ VQF's."""
+    p = tmp_path / "drone.mcap"
+    simulate(SimSettings(scenario="drone", seed=seed, vibration_g=1.5)).write(p)
+    d, truth = _calibrated_with_truth(p)
+    r = {m: fuse(d, fuse_settings(m)) for m in ("vqf", "vqf-offline", "quaternion", "smoother")}
+    late = d.t > 10.0
+    for m in ("quaternion", "smoother"):
+        err = np.abs(r[m].bias[late] - truth[late])
+        assert np.all(err < np.maximum(0.005, 2 * r[m].bias_sigma[late])), (m, err.max(axis=0))
+    assert np.abs(r["smoother"].bias[late] - truth[late]).max() < 0.005
+    assert np.abs(r["quaternion"].bias[late, :2] - truth[late, :2]).max() < 0.005
+    rm = {m: inclination_rmse_deg(x.q, d.truth_q) for m, x in r.items()}
+    assert rm["quaternion"] <= 1.1 * rm["vqf"], rm
+    assert rm["smoother"] <= rm["vqf-offline"], rm
+    assert _yaw_drift_deg(r["quaternion"].q, d.truth_q) <= _yaw_drift_deg(r["vqf"].q, d.truth_q)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 4])
+def test_flight_bias_and_smoother_against_offline_vqf(tmp_path, seed):
+    """The demo's flight scenario (2 min, manoeuvres to ±60°, hovers that keep turning),
+    calibrated but 0.3 deg/s off: both bias estimates within 0.005 rad/s of the truth after
+    10 s, the quaternion filter ≤ 1.1 × VQF and the smoother ≤ offline VQF in inclination.
+    (Yaw drift against VQF's is not asserted here: on seeds 1, 3 and 4 VQF's is smaller —
+    bench_attitude.py prints it.)"""
+    p = tmp_path / "flight.mcap"
+    simulate(SimSettings(scenario="flight", seed=seed)).write(p)
+    d, truth = _calibrated_with_truth(p)
+    r = {m: fuse(d, fuse_settings(m)) for m in ("vqf", "vqf-offline", "quaternion", "smoother")}
+    late = d.t > 10.0
+    for m in ("quaternion", "smoother"):
+        assert np.abs(r[m].bias[late] - truth[late]).max() < 0.005, m
+    rm = {m: inclination_rmse_deg(x.q, d.truth_q) for m, x in r.items()}
+    assert rm["quaternion"] <= 1.1 * rm["vqf"], rm
+    assert rm["smoother"] <= rm["vqf-offline"], rm
+
+
+def test_smoother_pass_weights():
+    """Forward and backward passes: equal where both ends are still; a pass that starts in
+    motion gets no weight at its start and half of it once its low-pass has forgotten it."""
+    from imucal.algo.attitude.smoother import pass_weights
+
+    t = np.arange(0.0, 60.0, 0.01)
+    assert np.allclose(pass_weights(t, True, True, 3.0), 0.5)
+    w = pass_weights(t, True, False, 3.0)  # the backward pass starts at the end, moving
+    assert w[-1] < 1e-3 and abs(w[len(t) // 2] - 0.5) < 1e-4 and np.all(np.diff(w) <= 0)
+    w = pass_weights(t, False, True, 3.0)
+    assert w[0] > 1 - 1e-3 and abs(w[len(t) // 2] - 0.5) < 1e-4
