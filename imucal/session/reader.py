@@ -575,9 +575,13 @@ _CHUNK_LEN = struct.Struct("<Q16xQ4xI")
 """From a chunk record's byte 1: record length, uncompressed size, compression name length."""
 _CHECK_CRC = True
 """Always on; bench/bench_store.py turns it off to measure what the check costs."""
-_WORKERS = 2
+_WORKERS = 3
+"""Worker threads: one more than the two cores imucal is made for, because a worker that has
+decompressed its chunk waits (idle) for the main thread to give it its output rows; the third
+keeps both cores decompressing meanwhile (best of interleaved loads of 4 M samples, busy
+machine: 0.13–0.14 s with 3 workers, 0.18–0.20 s with 2, 0.17 s with 4)."""
 _AHEAD = 4
-"""Chunks decompressed ahead of the one being copied out (bounds the memory in flight)."""
+"""Chunks decompressed ahead of the one being placed (bounds the memory in flight)."""
 
 
 class _Corrupt(Exception):
