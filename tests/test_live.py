@@ -12,6 +12,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -31,26 +32,43 @@ TOPICS = (lm.RAW_TOPIC, lm.SI_TOPIC, lm.TF_TOPIC, lm.BOARD_TOPIC, lm.STATE_TOPIC
 
 # ---------------------------------------------------------------- helpers
 def start_cli(*args: str) -> tuple[subprocess.Popen, str]:
-    """Start `imucal ARGS` and return it with the live view's URL from its first lines."""
+    """Start `imucal ARGS` and return it with the live view's URL from its first lines (a
+    thread keeps reading its output for :func:`finish`, all of it)."""
     env = dict(os.environ)
     env.pop("IMUCAL_DEBUG", None)
     p = subprocess.Popen([sys.executable, "-m", "imucal", *map(str, args)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    lines: list[str] = []
+    found = threading.Event()
+
+    def read() -> None:
+        assert p.stdout is not None
+        for line in p.stdout:
+            lines.append(line)
+            if re.search(r"ws://[\d.]+:\d+", line):
+                found.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    p.lines, p.reader = lines, reader  # type: ignore[attr-defined]
     deadline = time.monotonic() + 60
-    for line in p.stdout:
-        m = re.search(r"ws://[\d.]+:\d+", line)
-        if m:
-            return p, m.group(0)
-        if time.monotonic() > deadline:
-            break
-    p.kill()
-    raise AssertionError(f"no live view URL: {p.stderr.read()}")
+    while not found.wait(0.1):
+        if p.poll() is not None or time.monotonic() > deadline:
+            p.kill()
+            raise AssertionError(f"no live view URL: {p.stderr.read()}")
+    m = re.search(r"ws://[\d.]+:\d+", "".join(lines))
+    assert m is not None
+    return p, m.group(0)
 
 
 def finish(p: subprocess.Popen, timeout: float = 60) -> tuple[str, str]:
-    out, err = p.communicate(timeout=timeout)
+    """Wait for a command from :func:`start_cli`: its whole stdout and stderr."""
+    p.wait(timeout=timeout)
+    p.reader.join(10)  # type: ignore[attr-defined]
+    assert p.stderr is not None
+    err = p.stderr.read()
     assert p.returncode == 0, err
-    return out, err
+    return "".join(p.lines), err  # type: ignore[attr-defined]
 
 
 def pb_fields(buf: bytes) -> dict[int, list]:
@@ -413,3 +431,104 @@ def test_the_foxglove_layout_shows_channels_and_fields_that_exist():
     assert {f"/imu/si.{a}_{x}" for a in ("accel", "gyro") for x in "xyz"} <= set(paths)
     assert any(k.startswith("3D!") for k in doc["configById"])
     assert lm.STATUS_TOPIC in paths
+
+
+# ---------------------------------------------------------------- capture --guided --live
+def test_guided_capture_live_shows_the_pose_progress_and_records_what_the_simulator_gives(
+        tmp_path):
+    """`capture --guided multi-position --live` from the simulator: the state channel carries
+    the instructions the command printed and the poses recorded so far (ending at all of
+    them), and the session holds the simulator's own samples, every one, byte for byte."""
+    from imucal.session.reader import read_session
+    from imucal.sim.simulator import SimSettings, simulate
+
+    out = tmp_path / "guided.mcap"
+    p, url = start_cli("capture", "--source", "sim", "--scenario", "multi-position", "--guided",
+                       "multi-position", "--poses", "3", "--samples-per-pose", "200",
+                       "--speed", "10", "--live", "--live-port", "0", "-o", out)
+    c = FoxgloveClient(url, expect=TOPICS)
+    stdout, _ = finish(p, timeout=180)
+    c.wait_closed(5)
+    c.close()
+    assert "3 pose(s); all poses recorded" in stdout
+    printed = " ".join(stdout.split())  # Rich wraps long lines
+    states = [json.loads(m) for m in c.topic(lm.STATE_TOPIC).payloads]
+    assert len(states) > 10
+    assert all(st["poses_planned"] == 3 for st in states)
+    for text in {st["instruction"] for st in states} - {""}:
+        assert f"▶ {text}" in printed, text
+    assert any(re.match(r"Pose \d/3: turn the sensor", st["instruction"]) for st in states)
+    recorded = [st["poses_recorded"] for st in states]
+    assert recorded == sorted(recorded) and len(set(recorded)) >= 3, recorded
+    for st in states:  # the count never lags the instruction that announces it
+        m = re.match(r"Pose (\d) recorded", st["instruction"])
+        assert m is None or st["poses_recorded"] >= int(m[1]), st
+    assert recorded[-1] == 3 and states[-1]["instruction"] == "All poses recorded."
+    # the session: the poses, and every sample exactly as the simulator streams it
+    s = read_session(out)
+    assert [p.label for p in s.poses] == ["pose 1", "pose 2", "pose 3"]
+    assert all(p.stop_counter - p.start_counter + 1 >= 200 for p in s.poses)
+    cfg = s.config
+    sim = simulate(SimSettings(scenario="multi-position", rate_hz=cfg.rate_hz,
+                               accel_range_g=cfg.accel_range_g,
+                               gyro_range_dps=cfg.gyro_range_dps, dlpf_cfg=cfg.dlpf_cfg))
+    blocks, n = [], 0
+    for b in sim.blocks():
+        blocks.append(b)
+        n += len(b.counter)
+        if n >= s.samples:
+            break
+    for name in ("raw", "counter", "device_time_us", "log_time_ns"):
+        want = np.concatenate([getattr(b, name) for b in blocks])[:s.samples]
+        assert np.array_equal(getattr(s, name), want), name
+    got = np.frombuffer(b"".join(c.topic(lm.RAW_TOPIC).payloads), ss.SAMPLE_PAYLOAD)
+    assert len(got) > 0.9 * s.samples
+    pos = np.searchsorted(s.counter, got["counter"])
+    assert np.array_equal(got["raw"], s.raw[pos])
+
+
+def test_guided_capture_writes_the_same_bytes_with_and_without_the_view(tmp_path,
+                                                                      monkeypatch):
+    """The same guided capture (a scripted source; the capture's clock held still so that
+    pose times and flushes cannot differ) recorded with a live view that a client watches, and
+    without one: the two files are identical, although the view skipped most chunks (the
+    source hands over thousands of samples at once)."""
+    import types
+
+    from test_capture import PoseSource
+
+    from imucal.device import capture as cap
+    from imucal.live.server import LiveView
+    from imucal.live.settings import LiveSettings
+
+    monkeypatch.setattr(cap, "time", types.SimpleNamespace(
+        monotonic=lambda: 0.0, time_ns=lambda: 1_767_225_600_000_000_000, sleep=time.sleep))
+
+    def record(path, view):
+        src = PoseSource()
+        ups = iter([(0, 0, 1), (1, 0, 0), (0, 1, 0), (-1, 1, 0)])
+
+        def say(msg):
+            if view is not None:
+                view.say(msg)
+            if msg.startswith("Pose") and "turn the sensor" in msg:
+                src.place(next(ups))
+
+        return cap.guided(src, path, "multi-position", 3, 300, say,
+                          observer=None if view is None else view.offer)
+
+    view = LiveView(PoseSource().config, LiveSettings(port=0), poses_planned=3)
+    client = FoxgloveClient(view.url, expect=TOPICS)
+    deadline = time.monotonic() + 10
+    while not view.watched() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    with_view = record(tmp_path / "live.mcap", view)
+    rep = view.close()
+    client.wait_closed(5)
+    client.close()
+    without = record(tmp_path / "plain.mcap", None)
+    assert with_view.poses == without.poses == 3
+    assert rep.published > 0 and rep.published + rep.view_dropped == with_view.samples
+    assert (tmp_path / "live.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()
+    last = json.loads(client.topic(lm.STATE_TOPIC).payloads[-1])
+    assert last["poses_recorded"] == 3 and last["instruction"] == "All poses recorded."

@@ -230,10 +230,12 @@ class LiveView:
         if self._thread.is_alive():  # the view's thread is stuck: leave it (a daemon)
             self.error = self.error or f"the view's thread did not finish within {timeout_s} s"
         else:
-            try:
+            try:  # the last state (a guided capture's last instruction) and status
+                if self._last is not None and self.state_ch.has_sinks():
+                    self._publish_state(self._last[0])
                 if self.status_ch.has_sinks():
                     self._publish_status(time.time_ns(), final=True)
-                    time.sleep(0.2)  # let the server send it before it closes the connections
+                    time.sleep(0.2)  # let the server send them before it closes the connections
             except Exception:  # noqa: BLE001
                 pass
         stopper = threading.Thread(target=self.server.stop, name="imucal-live-stop",
@@ -325,6 +327,7 @@ class LiveView:
         st = self._stats
         assert self._last is not None
         _, dev_s, raw_temp = self._last
+        instruction = self.instruction  # before the count: "Pose k recorded." comes after it
         msg: dict = {"device_time_s": dev_s,
                      "still": bool(getattr(st, "still", False)),
                      "temperature_c": round(float(mpu6050.temperature_c(float(raw_temp))), 3),
@@ -332,7 +335,7 @@ class LiveView:
                      "gyro_bias_dps": [round(math.degrees(b), 4) for b in self.attitude.bias],
                      "poses_recorded": int(getattr(st, "poses", 0)),
                      "poses_planned": self.poses_planned,
-                     "instruction": self.instruction}
+                     "instruction": instruction}
         q = self._q
         if q is not None:  # ZYX Euler angles (docs/conventions.md §2), for one quaternion
             w, x, y, z = (float(v) for v in q)
