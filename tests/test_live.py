@@ -33,11 +33,15 @@ TOPICS = (lm.RAW_TOPIC, lm.SI_TOPIC, lm.TF_TOPIC, lm.BOARD_TOPIC, lm.STATE_TOPIC
 # ---------------------------------------------------------------- helpers
 def start_cli(*args: str) -> tuple[subprocess.Popen, str]:
     """Start `imucal ARGS` and return it with the live view's URL from its first lines (a
-    thread keeps reading its output for :func:`finish`, all of it)."""
+    thread keeps reading its output for :func:`finish`, all of it). SIGINT is the default in
+    the command, as in a terminal (a shell's background jobs inherit it ignored)."""
+    import signal
+
     env = dict(os.environ)
     env.pop("IMUCAL_DEBUG", None)
     p = subprocess.Popen([sys.executable, "-m", "imucal", *map(str, args)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines: list[str] = []
     found = threading.Event()
 
@@ -61,13 +65,13 @@ def start_cli(*args: str) -> tuple[subprocess.Popen, str]:
     return p, m.group(0)
 
 
-def finish(p: subprocess.Popen, timeout: float = 60) -> tuple[str, str]:
+def finish(p: subprocess.Popen, timeout: float = 60, status: int = 0) -> tuple[str, str]:
     """Wait for a command from :func:`start_cli`: its whole stdout and stderr."""
     p.wait(timeout=timeout)
     p.reader.join(10)  # type: ignore[attr-defined]
     assert p.stderr is not None
     err = p.stderr.read()
-    assert p.returncode == 0, err
+    assert p.returncode == status, err
     return "".join(p.lines), err  # type: ignore[attr-defined]
 
 
@@ -532,3 +536,74 @@ def test_guided_capture_writes_the_same_bytes_with_and_without_the_view(tmp_path
     assert (tmp_path / "live.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()
     last = json.loads(client.topic(lm.STATE_TOPIC).payloads[-1])
     assert last["poses_recorded"] == 3 and last["instruction"] == "All poses recorded."
+
+
+# ---------------------------------------------------------------- replay --live always ends
+@pytest.fixture(scope="module")
+def short_1khz(tmp_path_factory):
+    from imucal.sim.simulator import SimSettings, simulate
+
+    path = tmp_path_factory.mktemp("live") / "short.mcap"
+    simulate(SimSettings(scenario="flight", rate_hz=1000, duration_s=3.0, seed=4)).write(path)
+    return path
+
+
+@pytest.mark.parametrize("viewer", ["reading", "stalled"])
+def test_replay_exits_in_bounded_time_whatever_the_viewer_does(short_1khz, viewer):
+    """`replay --live` of a 3 s session at 2× real time ends (exit status 0) within a bound of
+    its 1.5 s of streaming while a viewer stays connected: one that reads everything, and one
+    that subscribed and then stopped reading with a tiny receive buffer (so the server's
+    sends to it block after a few messages)."""
+    p, url = start_cli("replay", short_1khz, "--live", "--live-port", "0", "--speed", "2")
+    t0 = time.monotonic()
+    c = FoxgloveClient(url, expect=TOPICS, read=viewer == "reading",
+                       recv_buffer_bytes=None if viewer == "reading" else 4096)
+    try:
+        out, _ = finish(p, timeout=60)
+        wall = time.monotonic() - t0
+        c.wait_closed(5)
+    finally:
+        c.close()
+    # 0.5 s grace after subscribing, 1.5 s of samples, the close (≤ 3 s join, 0.2 s for the
+    # last status, ≤ 3 s stop) and the interpreter's exit
+    print(f"replay exited {wall:.2f} s after the viewer subscribed ({viewer})")
+    assert wall < 12, f"replay took {wall:.1f} s to exit"
+    assert "replayed" in out
+    if viewer == "reading":
+        from imucal.session.reader import read_session
+
+        got = np.frombuffer(b"".join(c.topic(lm.RAW_TOPIC).payloads), ss.SAMPLE_PAYLOAD)
+        assert np.array_equal(got["counter"], read_session(short_1khz).counter)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_replay_waiting_for_a_viewer_stops_at_once_on_a_signal(short_1khz, sig):
+    """Nobody subscribes (a viewer connected with no panel open never does): the replay says
+    what it waits for, and SIGTERM (status 0, saying it stopped) or Ctrl-C (status 130) end it
+    within a bound; the session is untouched."""
+    import signal
+
+    before = short_1khz.read_bytes()
+    p, _ = start_cli("replay", short_1khz, "--live", "--live-port", "0")
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    p.send_signal(getattr(signal, sig))
+    out, err = finish(p, timeout=30, status=0 if sig == "SIGTERM" else 130)
+    wall = time.monotonic() - t0
+    assert wall < 6, f"{sig}: {wall:.1f} s to exit"
+    assert "waiting for a viewer to subscribe" in " ".join(out.split())
+    if sig == "SIGTERM":
+        assert "stopped after 0 of" in " ".join(err.split())
+    assert short_1khz.read_bytes() == before
+
+
+def test_replay_schedule_never_goes_back_nor_stalls_on_a_clock_jump():
+    """The schedule of a device clock that steps back and jumps an hour ahead: monotonic, the
+    step back plays at once, the jump as MAX_GAP_S."""
+    from imucal.live.replay import MAX_GAP_S, schedule_s
+
+    dev = np.array([0, 1000, 2000, 1500, 2500, 3_600_000_000, 3_600_001_000], np.uint64)
+    t = schedule_s(dev)
+    assert np.all(np.diff(t) >= 0)
+    assert np.allclose(t, [0, 0.001, 0.002, 0.002, 0.003, 0.003 + MAX_GAP_S,
+                           0.004 + MAX_GAP_S])

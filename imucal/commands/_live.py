@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from typing import Annotated
 
 import typer
@@ -23,7 +24,17 @@ def settings(host: str, port: int):
 
     s = LiveSettings(host=host, port=port)
     s.validate()
-    prepare()
+    # the first --live after installing compiles the filter (tens of seconds, once): say so
+    # when it takes a while, so that a silent start does not look like a hang
+    notice = threading.Timer(2.0, lambda: console.print(
+        "compiling the live view's attitude filter (the first --live after installing; "
+        "once) …"))
+    notice.daemon = True
+    notice.start()
+    try:
+        prepare()
+    finally:
+        notice.cancel()
     return s
 
 

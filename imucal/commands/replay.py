@@ -56,7 +56,10 @@ def replay_cmd(
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
         if wait:
-            console.print("waiting for a viewer to subscribe (--no-wait starts at once) …")
+            console.print("waiting for a viewer to subscribe: connect Foxglove to the URL and "
+                          "open a panel that shows one of its topics (the layout "
+                          "docs/foxglove-layout.json has them all); --no-wait starts at once, "
+                          "Ctrl-C stops …")
             view.wait_for_viewer(stop=lambda: stopping["flag"])
         st = replay(s, view, speed, stop=lambda: stopping["flag"])
     finally:

@@ -35,15 +35,30 @@ class Received:
 class FoxgloveClient:
     """Connect to ``url``, wait up to ``timeout`` s for the channels in ``expect`` (topics) to
     be advertised, subscribe to every advertised channel, and read in a thread of its own.
-    ``read=False`` subscribes and then never reads (a viewer that stalled)."""
+    ``read=False`` subscribes and then never reads (a viewer that stalled);
+    ``recv_buffer_bytes`` shrinks the socket's receive buffer (so that a stalled viewer's
+    connection fills up, and the server's sends to it block, within a few messages)."""
 
     def __init__(self, url: str, expect: tuple[str, ...] = (), timeout: float = 10.0,
-                 read: bool = True) -> None:
+                 read: bool = True, recv_buffer_bytes: int | None = None) -> None:
+        import socket
+        from urllib.parse import urlparse
+
         from websockets.sync.client import connect
         from websockets.typing import Subprotocol
 
-        self._cm = connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], max_size=None,
-                           max_queue=None if read else 1, open_timeout=timeout)
+        sock = None
+        if recv_buffer_bytes is not None:
+            u = urlparse(url)
+            sock = socket.socket(socket.AF_INET6 if ":" in (u.hostname or "") else
+                                 socket.AF_INET, socket.SOCK_STREAM)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer_bytes)
+            sock.settimeout(timeout)
+            sock.connect((u.hostname, u.port))
+            sock.settimeout(None)
+        self._cm = connect(url, sock=sock, subprotocols=[Subprotocol(SUBPROTOCOL)],
+                           max_size=None, max_queue=None if read else 1, open_timeout=timeout,
+                           close_timeout=1.0)
         self.ws = self._cm.__enter__()
         self.channels: dict[int, dict] = {}
         self.server_info: dict = {}

@@ -22,13 +22,26 @@ class _Slice:
     device_time_us: np.ndarray
 
 
+MAX_GAP_S = 1.0
+"""The longest pause a replay makes between two samples, s (a longer gap in the device clock,
+a reset or a glitch, plays as this; a step back plays at once)."""
+
+
+def schedule_s(device_time_us: np.ndarray) -> np.ndarray:
+    """When each sample falls due, s from the first at 1× speed: the device clock's steps, each
+    clipped to 0..MAX_GAP_S, so that the schedule never goes back and never stalls for hours."""
+    steps = np.diff(np.asarray(device_time_us, np.int64), prepend=int(device_time_us[0]))
+    return np.cumsum(np.clip(steps, 0, int(MAX_GAP_S * 1e6))) * 1e-6
+
+
 def replay(session: Session, view, speed: float = 1.0, stop: Callable[[], bool] = lambda: False,
            chunk_s: float = 0.01,
            on_update: Callable[[CaptureStats], None] | None = None) -> CaptureStats:
     """Send ``session``'s samples to ``view`` (a :class:`~imucal.live.server.LiveView`) as they
-    fall due on the device clock divided by ``speed``, about every ``chunk_s`` seconds. The
-    messages carry the recording's own times (its first host time plus the device clock), so
-    the plots show the recording's time axis. Returns the statistics as a capture's."""
+    fall due on the device clock divided by ``speed`` (:func:`schedule_s`), about every
+    ``chunk_s`` seconds. The messages carry the recording's own times (its first host time plus
+    the device clock), so the plots show the recording's time axis. Returns the statistics as a
+    capture's."""
     if not speed > 0 or not np.isfinite(speed):
         raise ImucalError(f"--speed must be a positive number (× real time), not {speed}")
     n = session.samples
@@ -36,8 +49,9 @@ def replay(session: Session, view, speed: float = 1.0, stop: Callable[[], bool] 
         raise ImucalError(f"{session.path} holds no samples: nothing to replay")
     cfg = session.config
     dev = session.device_time_us.astype(np.int64)
-    t_dev = (dev - dev[0]) * 1e-6
     time_ns = int(session.log_time_ns[0]) + (dev - dev[0]) * 1000
+    t_dev = schedule_s(dev)
+    device_s = (dev - dev[0]) * 1e-6
     counter = session.unwrapped_counter()
     steps = np.diff(counter, prepend=counter[0] - 1)
     dropped = np.cumsum(np.maximum(steps - 1, 0))
@@ -64,7 +78,7 @@ def replay(session: Session, view, speed: float = 1.0, stop: Callable[[], bool] 
                 continue
             st.samples = j
             st.dropped = int(dropped[j - 1])
-            st.device_s = float(t_dev[j - 1])
+            st.device_s = float(device_s[j - 1])
             st.elapsed_s = elapsed
             st.rate_hz = j / elapsed if elapsed > 0.2 else 0.0
             st.temperature_c = float(mpu6050.temperature_c(float(session.raw[j - 1, 3])))
