@@ -1,6 +1,7 @@
 """The `smoother` method: an offline estimator that uses the whole recording.
 
-Two zero-lag estimates of the vertical, averaged:
+Two zero-lag estimates of the vertical, blended (the weight of the second chosen for the
+recording, :func:`blend_weight`):
 
   * zero-phase: the gyro is integrated with the offline bias trajectory into a quasi-inertial
     frame I; the accelerometer, rotated into I, is low-passed forward and backward
@@ -9,7 +10,8 @@ Two zero-lag estimates of the vertical, averaged:
     in I; the two-way filter has no lag.
   * forward–backward: the causal quaternion filter run forward, and backward in time, with the
     same bias trajectory; their verticals averaged, so each pass's low-pass lag cancels the
-    other's.
+    other's (by inverse variance, :func:`pass_weights`: a pass that starts in motion counts
+    once its low-pass has forgotten its start).
 
 The offline bias trajectory is a two-filter smoother of the quaternion filter's Kalman bias
 estimate: the filter run forward, and backward in time (each starting from an alignment when
@@ -20,7 +22,7 @@ Coordinated turns (as the quaternion filter detects them, forward or backward) a
 both estimates' accelerometer.
 
 The output keeps the heading of the zero-phase estimate (yaw from 6 axes drifts) and turns its
-vertical onto the average by the smallest rotation.
+vertical onto the blend by the smallest rotation.
 """
 
 from __future__ import annotations
