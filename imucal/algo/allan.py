@@ -25,16 +25,18 @@ from imucal._numba import njit, prange
 def _six(phase, m, c, out):
     """out[c:c+6] = Σᵢ (x[i+2m] − 2x[i+m] + x[i])² of columns c … c+5, in one pass over the rows:
     the six running sums are independent, so they overlap in the pipeline (a single sum waits
-    for its previous addition), and each row's values are read together."""
+    for its previous addition), and each row's values are read together. The three row ranges
+    are cut before the loop, so its indices are known not to wrap (the compiler unrolls it)."""
+    n = phase.shape[0] - 2 * m
+    p, q, r = phase[:n], phase[m:m + n], phase[2 * m:2 * m + n]
     a0 = a1 = a2 = a3 = a4 = a5 = 0.0
-    for i in range(phase.shape[0] - 2 * m):
-        p, q, r = phase[i], phase[i + m], phase[i + 2 * m]
-        v0 = r[c] - 2.0 * q[c] + p[c]
-        v1 = r[c + 1] - 2.0 * q[c + 1] + p[c + 1]
-        v2 = r[c + 2] - 2.0 * q[c + 2] + p[c + 2]
-        v3 = r[c + 3] - 2.0 * q[c + 3] + p[c + 3]
-        v4 = r[c + 4] - 2.0 * q[c + 4] + p[c + 4]
-        v5 = r[c + 5] - 2.0 * q[c + 5] + p[c + 5]
+    for i in range(n):
+        v0 = r[i, c] - 2.0 * q[i, c] + p[i, c]
+        v1 = r[i, c + 1] - 2.0 * q[i, c + 1] + p[i, c + 1]
+        v2 = r[i, c + 2] - 2.0 * q[i, c + 2] + p[i, c + 2]
+        v3 = r[i, c + 3] - 2.0 * q[i, c + 3] + p[i, c + 3]
+        v4 = r[i, c + 4] - 2.0 * q[i, c + 4] + p[i, c + 4]
+        v5 = r[i, c + 5] - 2.0 * q[i, c + 5] + p[i, c + 5]
         a0 += v0 * v0
         a1 += v1 * v1
         a2 += v2 * v2
@@ -48,12 +50,13 @@ def _six(phase, m, c, out):
 @njit(cache=True, nogil=True)
 def _three(phase, m, c, out):
     """As :func:`_six` for columns c … c+2."""
+    n = phase.shape[0] - 2 * m
+    p, q, r = phase[:n], phase[m:m + n], phase[2 * m:2 * m + n]
     a0 = a1 = a2 = 0.0
-    for i in range(phase.shape[0] - 2 * m):
-        p, q, r = phase[i], phase[i + m], phase[i + 2 * m]
-        v0 = r[c] - 2.0 * q[c] + p[c]
-        v1 = r[c + 1] - 2.0 * q[c + 1] + p[c + 1]
-        v2 = r[c + 2] - 2.0 * q[c + 2] + p[c + 2]
+    for i in range(n):
+        v0 = r[i, c] - 2.0 * q[i, c] + p[i, c]
+        v1 = r[i, c + 1] - 2.0 * q[i, c + 1] + p[i, c + 1]
+        v2 = r[i, c + 2] - 2.0 * q[i, c + 2] + p[i, c + 2]
         a0 += v0 * v0
         a1 += v1 * v1
         a2 += v2 * v2
@@ -63,9 +66,11 @@ def _three(phase, m, c, out):
 @njit(cache=True, nogil=True)
 def _one(phase, m, c, out):
     """As :func:`_six` for column c alone."""
+    n = phase.shape[0] - 2 * m
+    p, q, r = phase[:n], phase[m:m + n], phase[2 * m:2 * m + n]
     a = 0.0
-    for i in range(phase.shape[0] - 2 * m):
-        v = phase[i + 2 * m, c] - 2.0 * phase[i + m, c] + phase[i, c]
+    for i in range(n):
+        v = r[i, c] - 2.0 * q[i, c] + p[i, c]
         a += v * v
     out[c] = a
 

@@ -107,19 +107,6 @@ def from_session(session: Session, name: str = "") -> ImuData:
     cfg = session.config
     counter = session.unwrapped_counter()
     tb = fit_timebase(counter, session.device_time_us)
-    raw = session.raw
-    accel = raw[:, 0:3] * cfg.accel_scale
-    gyro = raw[:, 4:7] * cfg.gyro_scale
-    temp = raw[:, 3].astype(np.float64)  # in place: no second N-sample temporary
-    temp /= mpu6050.TEMP_SENSITIVITY
-    temp += mpu6050.TEMP_OFFSET_C  # = mpu6050.temperature_c, the same operations
-    temp_c: np.ndarray | None = temp
-    if session.metadata.get("imucal.import", {}).get("temperature") == "none":
-        temp_c = None  # imported from a log without temperature (imucal/logs/import_session.py)
-    saturated = np.empty((len(raw), 6), bool)  # column by column: bool temporaries only
-    for j, k in enumerate((0, 1, 2, 4, 5, 6)):
-        np.equal(raw[:, k], 32767, out=saturated[:, j])
-        saturated[:, j] |= raw[:, k] == -32768
     rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
     notes = []
     if not tb.fitted and session.samples > 1:
@@ -164,6 +151,22 @@ def from_session(session: Session, name: str = "") -> ImuData:
         b = int(np.searchsorted(counter, p.stop_counter, side="right"))
         if b > a:
             poses.append(PoseSpan(p.pose, a, b, p.label, p.expected_up))
+    gaps = gaps_from_counter(counter)
+    del counter  # everything that needs the counter is done: the samples are decoded without
+    # it (and its temporaries) beside them, the load's peak (issue 19 item 5)
+    raw = session.raw
+    accel = raw[:, 0:3] * cfg.accel_scale
+    gyro = raw[:, 4:7] * cfg.gyro_scale
+    temp = raw[:, 3].astype(np.float64)  # in place: no second N-sample temporary
+    temp /= mpu6050.TEMP_SENSITIVITY
+    temp += mpu6050.TEMP_OFFSET_C  # = mpu6050.temperature_c, the same operations
+    temp_c: np.ndarray | None = temp
+    if session.metadata.get("imucal.import", {}).get("temperature") == "none":
+        temp_c = None  # imported from a log without temperature (imucal/logs/import_session.py)
+    saturated = np.empty((len(raw), 6), bool)  # column by column: bool temporaries only
+    for j, k in enumerate((0, 1, 2, 4, 5, 6)):
+        np.equal(raw[:, k], 32767, out=saturated[:, j])
+        saturated[:, j] |= raw[:, k] == -32768
     return ImuData(
         t=tb.t,
         accel=accel,
@@ -172,7 +175,7 @@ def from_session(session: Session, name: str = "") -> ImuData:
         rate_hz=float(rate),
         source=cfg.source,
         name=name or (session.path.name if session.path else ""),
-        gaps=gaps_from_counter(counter),
+        gaps=gaps,
         config=cfg,
         truth_q=truth_q,
         truth_omega=truth_omega,
