@@ -288,13 +288,18 @@ def main() -> None:
     # chunk compression: size, write and read speed of each
     levels = [int(x) for x in a.levels.split(",") if x.strip()]
     default_level = mr.ZSTD_LEVEL
+    # written and loaded codec by codec in interleaved rounds, so machine load hits all alike
+    codecs = [("", None), ("lz4", None)] + [("zstd", lv) for lv in levels]
+    files = [WORK / f"store_{n}_{comp or 'none'}{level or ''}.mcap" for comp, level in codecs]
+    write_s = [min(w) for w in zip(*[[write(p, arrays, config, comp, level)
+                                       for p, (comp, level) in zip(files, codecs, strict=True)]
+                                      for _ in range(2)], strict=True)]
+    load_s = [min(r) for r in zip(*[[measure("imucal", p, parquet, a.repeat)["best_s"]
+                                     for p in files] for _ in range(a.rounds)], strict=True)]
     table = []
-    for comp, level in [("", None), ("lz4", None)] + [("zstd", lv) for lv in levels]:
-        p = WORK / f"store_{n}_{comp or 'none'}{level or ''}.mcap"
-        ws = min(write(p, arrays, config, comp, level) for _ in range(2))
-        r = measure("imucal", p, parquet, a.repeat)
+    for p, (comp, level), ws, ls in zip(files, codecs, write_s, load_s, strict=True):
         name = (comp or "none") if level is None else f"zstd-{level}"
-        table.append((name, p.stat().st_size, n / ws, r["best_s"], file_parts(p)))
+        table.append((name, p.stat().st_size, n / ws, ls, file_parts(p)))
         p.unlink()
     mr.ZSTD_LEVEL = default_level
     load1 = os.getloadavg()
