@@ -25,7 +25,7 @@ within the noise; imucal loads in 0.46–0.48× the time Parquet takes. Sizes ag
 arrays: none 2.27×, lz4 1.53× (1.55× with linked LZ4 blocks), zstd-1 1.26×, zstd-3 1.22×
 (Parquet 0.52×); the message index records that rosbags and Foxglove need are 16 B per sample,
 0.47× on their own, outside the compressed chunks (docs/session-format.md, "Size"), so 0.7× is
-out of reach. lz4 stays the default (fastest load; zstd-1 loads 2–3× slower for 18 % less);
+out of reach. lz4 stays the default (fastest load; zstd-1 loads 1.3–1.6× slower for 18 % less);
 writing: lz4 1.4–2.2, zstd-1 1.0–1.2 M samples/s under that load.
 
     python bench/bench_store.py [--samples N] [--repeat R] [--rounds K] [--skip-mcap] [--levels 1,3]
