@@ -3,6 +3,10 @@ calibrate, fuse, tempcal; export for item 1) on a 1 kHz session, each in a fresh
 against the bytes of the arrays the load decodes, measured on the loaded data: t, accel, gyro,
 temp (64 B per sample), and a simulated session's ground truth q and ω (56 B more).
 
+The sessions are simulated, then (by default) rewritten without their ground truth, as a real
+recording is: what a 10 h log from the sensor costs. ``--with-truth`` measures the simulated
+sessions themselves (their decoded truth counts as decoded arrays).
+
 Two figures per command:
 - whole process: peak RSS above a bare interpreter that imported numpy, per sample — this
   includes the libraries' fixed cost (numba/LLVM, scipy, … ≈ 150–250 MB);
@@ -40,7 +44,7 @@ def peak(cmd: list[str]) -> tuple[int, float]:
     return ru.ru_maxrss * 1024, time.perf_counter() - t0
 
 
-def sessions(n: int) -> dict[str, Path]:
+def sessions(n: int, with_truth: bool) -> dict[str, Path]:
     """Still (report, drift, fuse, export), poses (calibrate), warm-up (tempcal): n samples."""
     WORK.mkdir(exist_ok=True)
     py = [sys.executable, "-m", "imucal", "simulate"]
@@ -55,24 +59,50 @@ def sessions(n: int) -> dict[str, Path]:
         if not path.exists():
             subprocess.run([*py, *args[k], "-o", str(path), "--rate", "1000"], check=True,
                            stdout=subprocess.DEVNULL)
-    return out
+    if with_truth:
+        return out
+    real = {}
+    for k, path in out.items():  # the same recording as the sensor gives it: no truth
+        real[k] = path.with_name(path.stem + "_real.mcap")
+        if not real[k].exists():  # (in a child: see decoded_bytes)
+            subprocess.run([sys.executable, "-c", STRIP, str(path), str(real[k])], check=True)
+    return real
+
+
+STRIP = """
+import sys
+from dataclasses import replace
+from imucal.session.reader import read_session
+from imucal.session.writer import write_session
+write_session(sys.argv[2], replace(read_session(sys.argv[1]), truth=None))
+"""
+
+
+DECODED = """
+import sys
+from imucal.io.load import load_imu
+d = load_imu(sys.argv[1])
+base = d.t.nbytes + d.accel.nbytes + d.gyro.nbytes + (d.temp.nbytes if d.temp is not None else 0)
+print(d.n, base, sum(a.nbytes for a in (d.truth_q, d.truth_omega) if a is not None))
+"""
 
 
 def decoded_bytes(path: Path) -> tuple[int, int, int]:
-    """(samples, bytes of t/accel/gyro/temp, bytes of the truth arrays) as the loader decodes."""
-    from imucal.io.load import load_imu
-
-    d = load_imu(path)
-    base = d.t.nbytes + d.accel.nbytes + d.gyro.nbytes + (d.temp.nbytes if d.temp is not None
-                                                           else 0)
-    truth = sum(a.nbytes for a in (d.truth_q, d.truth_omega) if a is not None)
-    return d.n, base, truth
+    """(samples, bytes of t/accel/gyro/temp, bytes of the truth arrays) as the loader decodes,
+    in a child process: this one stays small, since a child's peak RSS starts from its
+    parent's (Linux keeps the old memory's high-water mark across exec)."""
+    out = subprocess.run([sys.executable, "-c", DECODED, str(path)], check=True,
+                         capture_output=True, text=True).stdout.split()
+    n, base, truth = (int(v) for v in out)
+    return n, base, truth
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=3_600_000)
     ap.add_argument("--only", nargs="*", help="commands to run (default: all)")
+    ap.add_argument("--with-truth", action="store_true",
+                    help="the simulated sessions as they are, with their ground truth")
     a = ap.parse_args()
     py = [sys.executable, "-m", "imucal"]
     bare, _ = peak([sys.executable, "-c", "import numpy"])
@@ -94,7 +124,8 @@ def main() -> None:
             "export": (s["static"], [*py, "export", st, "-o", out("mem_export.csv")]),
         }
 
-    big, small = cases(sessions(a.samples)), cases(sessions(a.samples // 5))
+    big = cases(sessions(a.samples, a.with_truth))
+    small = cases(sessions(a.samples // 5, a.with_truth))
     names = [k for k in big if not a.only or k in a.only]
     print(f"peak RSS above a bare `import numpy` ({bare / 1e6:.0f} MB), one run each; "
           f"'decoded' is measured on the loaded arrays (target ≤ {TARGET:g}×)")

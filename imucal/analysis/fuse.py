@@ -190,21 +190,36 @@ def inflight_drift(q: np.ndarray, gyro: np.ndarray, t: np.ndarray, window_s: flo
                    max_points: int = 2000):
     """The thesis' in-flight gyro drift (§7): the gyro minus the body rates the estimated
     attitude implies (ω̂ = Log(q_{k−1}⁻¹ q_k)/dt, the exact form of γ̇, θ̇·cosγ …), averaged
-    over ``window_s``; returns (t, drift N×3 rad/s) decimated to ≤ ``max_points``."""
-    dq = quat.multiply(quat.conjugate(q[:-1]), q[1:])
+    over ``window_s``; returns (t, drift N×3 rad/s) decimated to ≤ ``max_points``.
+
+    Computed a chunk of whole windows at a time (every value is its row's or its window's own,
+    so the result is that of the whole arrays at once, to the bit): the quaternion products'
+    temporaries are a chunk's, not ≈ 300 B per sample (issue 19 item 5)."""
     dt = np.maximum(np.diff(t), 1e-9)
-    implied = quat.to_rotvec(dq) / dt[:, None]
-    d = gyro[1:] - implied
     tm = t[1:]
     rate = 1.0 / float(np.median(dt))
     w = max(1, int(round(window_s * rate)))
-    m = len(d) // w
+    n = len(dt)
+    m = n // w
     if m == 0:
-        return tm[:1], d.mean(axis=0, keepdims=True)
-    dd = d[: m * w].reshape(m, w, 3).mean(axis=1)
+        return tm[:1], _drift_rows(q, gyro, dt, 0, n).mean(axis=0, keepdims=True)
+    dd = np.empty((m, 3))
+    per = max(2, (1 << 16) // w)
+    a = 0
+    while a < m:
+        b = m if m - a < 2 * per else a + per  # never one window alone (numpy would drop the
+        # length-1 axis, which may change its order of summation)
+        dd[a:b] = _drift_rows(q, gyro, dt, a * w, b * w).reshape(b - a, w, 3).mean(axis=1)
+        a = b
     tt = tm[: m * w].reshape(m, w).mean(axis=1)
     k = max(1, int(math.ceil(m / max_points)))
     return tt[::k], dd[::k]
+
+
+def _drift_rows(q: np.ndarray, gyro: np.ndarray, dt: np.ndarray, a: int, b: int) -> np.ndarray:
+    """Rows a … b−1 of the gyro minus the implied rates (row k: samples k and k+1)."""
+    dq = quat.multiply(quat.conjugate(q[a:b]), q[a + 1:b + 1])
+    return gyro[a + 1:b + 1] - quat.to_rotvec(dq) / dt[a:b, None]
 
 
 # ------------------------------------------------------------------------------ sweeps

@@ -15,7 +15,23 @@ COLUMNS = ("t", "roll_deg", "pitch_deg", "yaw_deg", "qw", "qx", "qy", "qz")
 
 
 def write_attitude_csv(path: str | Path, t: np.ndarray, q: np.ndarray) -> None:
-    """Write the attitude at times ``t`` (s); the Euler columns (deg, ZYX) are derived from q."""
+    """Write the attitude at times ``t`` (s); the Euler columns (deg, ZYX) are derived from q.
+    t as %.6f, the rest as %.9g (NaN as nan), by the block formatter a block of rows at a time,
+    the Euler angles too (memory: one block, issue 19 item 5); :func:`write_attitude_csv_reference`
+    is the plain version it must equal byte for byte."""
+    from imucal.io.csv_format import write_blocks
+
+    def fill(s: int, e: int, block: np.ndarray) -> None:
+        block[:, 0] = t[s:e]
+        for j, a in enumerate(quat.to_euler(q[s:e])):
+            block[:, 1 + j] = np.degrees(a)
+        block[:, 4:8] = q[s:e]
+
+    write_blocks(path, COLUMNS, len(t), fill, blank=False)
+
+
+def write_attitude_csv_reference(path: str | Path, t: np.ndarray, q: np.ndarray) -> None:
+    """The plain writer: every value by ``np.char.mod``, the table by pandas."""
     import pandas as pd
 
     r, p, y = quat.to_euler(q)

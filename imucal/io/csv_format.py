@@ -11,7 +11,7 @@ reference's. Numbers are written as numbers, never as per-sample Python objects.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -237,8 +237,22 @@ def write_columns(path: str | Path, cols: dict[str, np.ndarray], blank: bool = T
     """Write named 1-D columns (equal length) as a CSV: a header line, then ``%.6f`` for the
     ``fixed`` columns and ``%.9g`` for the others, block by block (memory: one block)."""
     names = list(cols)
-    kinds = [FIXED6 if c in fixed else GENERAL9 for c in names]
     n = len(next(iter(cols.values()))) if cols else 0
+
+    def fill(s: int, e: int, block: np.ndarray) -> None:
+        for j, c in enumerate(names):
+            block[:, j] = cols[c][s:e]
+
+    write_blocks(path, names, n, fill, blank, fixed)
+
+
+def write_blocks(path: str | Path, names: Sequence[str], n: int,
+                 fill: Callable[[int, int, np.ndarray], None], blank: bool = True,
+                 fixed: Sequence[str] = ("t",)) -> None:
+    """As :func:`write_columns`, with the values of rows s … e−1 put into ``block``
+    ((e − s) × len(names) float64) by ``fill(s, e, block)``: columns derived from others are
+    computed a block at a time instead of as whole-recording arrays."""
+    kinds = [FIXED6 if c in fixed else GENERAL9 for c in names]
     rows = min(BLOCK_ROWS, max(n, 1))
     block = np.empty((rows, len(names)), np.float64)
     out = np.empty(rows * len(names) * _ROW_BYTES + rows, np.uint8)
@@ -246,8 +260,7 @@ def write_columns(path: str | Path, cols: dict[str, np.ndarray], blank: bool = T
         f.write((",".join(names) + "\n").encode())
         for s in range(0, n, rows):
             m = min(rows, n - s)
-            for j, c in enumerate(names):
-                block[:m, j] = cols[c][s:s + m]
+            fill(s, s + m, block[:m])
             f.write(format_rows(block[:m], kinds, blank, out))
 
 
