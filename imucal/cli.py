@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import inspect
 import os
 import sys
@@ -114,7 +115,81 @@ def _flags_without_a_value() -> None:
     option.display_type_rich = display_type_rich
 
 
+_NOT_LIGHT = object()
+
+
+def light_value(param: Any, value: Any, ctx: Any) -> Any:
+    """What Typer's coercion makes of ``value`` for the values it leaves as they are, or
+    ``_NOT_LIGHT``: None; a default already of its annotated type (an enum member, an int, a
+    float, a str, without bounds or a parser); a path given as a string, through Typer's own
+    path checks. Those need no pydantic TypeAdapter (below)."""
+    from pathlib import Path
+
+    desc = param.type_descriptor
+    info = desc.parameter_info
+    many = param.multiple or param.nargs != 1
+    if value is None:
+        return () if many else None  # as Typer's RuntimeParam.coerce
+    ann = desc.annotation
+    if many or info.parser is not None or desc.file_annotation is not None:
+        return _NOT_LIGHT
+    if ann is Path and isinstance(value, str):
+        from typer._param_types import coerce_cli_path
+
+        return coerce_cli_path(Path(value), info, path_type=info.path_type or Path,
+                               param=param, ctx=ctx)
+    if type(value) is ann and (ann in (int, float, str) or issubclass(ann, enum.Enum)):
+        if desc.is_ranged:
+            return _NOT_LIGHT
+        return value
+    return _NOT_LIGHT
+
+
+class _Ready:
+    """A runtime parameter whose coercion is done (``light_value``'s)."""
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+    def coerce(self, value: Any, param: Any, ctx: Any) -> Any:
+        return self.value
+
+
+def _values_without_pydantic() -> None:
+    """Recent Typer coerces every parameter's value through a pydantic TypeAdapter, and
+    importing pydantic for it costs more than a third of numpy's import — on every command
+    (issue 19 item 3). The values it would return unchanged (``light_value``) skip the
+    adapter; any other value (a user's number or choice) still goes through Typer's own
+    coercion, so its result and its error messages are Typer's. Typer without these internals:
+    nothing changes."""
+    core = getattr(typer, "core", None)
+    parameter = getattr(core, "_TyperParameter", None)
+    process = getattr(parameter, "process_value", None)
+    if process is None or getattr(process, "imucal_light", False) or \
+            not hasattr(parameter, "get_runtime_param"):
+        return
+    try:
+        from typer._param_types import coerce_cli_path  # noqa: F401 - what light_value uses
+    except ImportError:
+        return
+
+    def process_value(self: Any, ctx: Any, value: Any) -> Any:
+        if getattr(self, "_runtime_param", 0) is None and hasattr(self, "type_descriptor"):
+            light = light_value(self, value, ctx)
+            if light is not _NOT_LIGHT:
+                self._runtime_param = _Ready(light)
+                try:
+                    return process(self, ctx, value)
+                finally:
+                    self._runtime_param = None
+        return process(self, ctx, value)
+
+    process_value.imucal_light = True  # type: ignore[attr-defined]
+    parameter.process_value = process_value
+
+
 _flags_without_a_value()
+_values_without_pydantic()
 
 _full_app: typer.Typer | None = None
 

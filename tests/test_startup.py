@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 from conftest import ROOT
@@ -92,3 +93,48 @@ def test_sample_logs_calibrate_without_numba_to_the_compiled_results(tmp_path):
             assert key.startswith((".gyro.matrix", ".gyro.scale", ".gyro.rotation_residual")), key
             assert abs(plain[key] - value) <= 1e-9 * max(abs(value), 1.0), (key, plain[key], value)
     assert differ > 0  # the multi-position log's gyro fit did run the twin
+
+
+def test_values_typer_leaves_as_they_are_skip_pydantic_with_typers_results():
+    """imucal/cli.py light_value: for every parameter of every command, its default (and, for
+    paths, strings) coerced without pydantic equals Typer's own coercion, type included; a
+    short command then never imports pydantic, and a user's number still goes through Typer's
+    coercion (and its messages)."""
+    import typer
+
+    from imucal.cli import _NOT_LIGHT, app, light_value
+
+    ctx_class = typer.main.get_command(app).context_class
+
+    def commands(group):
+        for cmd in group.commands.values():
+            yield from (commands(cmd) if hasattr(cmd, "commands") else [cmd])
+
+    checked = paths = 0
+    for cmd in commands(typer.main.get_command(app)):
+        ctx = ctx_class(cmd)
+        for p in cmd.params:
+            if not hasattr(p, "type_descriptor"):
+                continue
+            values = [p.get_default(ctx)]
+            if p.type_descriptor.annotation is Path:
+                values += ["sample_logs/flight.mcap", "", "-", "no/such/dir/x.csv"]
+            for value in values:
+                light = light_value(p, value, ctx)
+                if light is _NOT_LIGHT:
+                    continue
+                ref = p.get_runtime_param().coerce(value, param=p, ctx=ctx)
+                assert light == ref and type(light) is type(ref), (cmd.name, p.name, value)
+                checked += 1
+                paths += isinstance(value, str) and p.type_descriptor.annotation is Path
+    assert checked > 100 and paths > 20, (checked, paths)
+    code = ("import sys\nfrom imucal.cli import main\nsys.argv = ['imucal', *sys.argv[1:]]\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print('pydantic' in sys.modules, file=sys.stderr)")
+    for args, loads in ((["info", str(FLIGHT), "--json"], "False"),
+                        (["fuse", str(FLIGHT), "--json"], "False"),
+                        (["info", str(FLIGHT), "--accel-range", "4", "--json"], "True")):
+        proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True,
+                              text=True, timeout=300, check=True)
+        assert json.loads(proc.stdout)["samples"] > 0
+        assert proc.stderr.strip().splitlines()[-1] == loads, args
