@@ -17,16 +17,19 @@ and the load time. It ends with every target as a pair and its ratio, and the lo
 Targets: CRC-checked load within 10 % of the unchecked one (issue 18); load ≤ 2.5× np.load,
 file ≤ 0.7× the raw arrays, writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap.
 
-Measured, 4 M samples, on the 2-core machine shared with other jobs (load average 5.6–9.6, so
-times are indicative; sizes are exact): load 5.0–6.5× np.load, and 0.96–1.15× the floor (what
-remains beyond decompressing and one copy is within the noise; the floor itself is 4.4–6.8×
-np.load: a chunk decompresses to 61 bytes per sample where the arrays hold 34); CRC check
-within the noise; imucal loads in 0.46–0.48× the time Parquet takes. Sizes against the raw
-arrays: none 2.27×, lz4 1.53× (1.55× with linked LZ4 blocks), zstd-1 1.26×, zstd-3 1.22×
-(Parquet 0.52×); the message index records that rosbags and Foxglove need are 16 B per sample,
-0.47× on their own, outside the compressed chunks (docs/session-format.md, "Size"), so 0.7× is
-out of reach. lz4 stays the default (fastest load; zstd-1 loads 1.3–1.6× slower for 18 % less);
-writing: lz4 1.4–2.2, zstd-1 1.0–1.2 M samples/s under that load.
+Measured, 4 M samples, on the 2-core machine shared with other jobs (load average 5–10, so
+times are indicative; sizes are exact): load 3.3–5.9× np.load (best and median of interleaved
+rounds: imucal 0.12–0.20 s, np.load 0.024–0.05 s), 1.8× faster than the reader before issue 19's
+work in the same runs (0.22 / 0.30 s best / median), and 1.0–1.15× the floor, which is itself
+4.4–5.2× np.load: a chunk decompresses to 61 bytes per sample where the arrays hold 34, so
+2.5× is out of reach on two cores. CRC: 10–11 ms of CPU per load, 6–7 % of it (the
+checked/unchecked wall ratio swung 0.8–1.35 with the machine's load). imucal loads in
+0.35–0.61× Parquet's time and 572× faster than mcap iter_messages (1 M samples). Sizes against
+the raw arrays: none 2.27×, lz4 1.52× (1.55× with linked LZ4 blocks), zstd-1 1.26×, zstd-3
+1.22× (Parquet 0.52×); the message index records that rosbags and Foxglove need are 16 B per
+sample, 0.47× on their own, outside the compressed chunks (docs/session-format.md, "Size"), so
+0.7× is out of reach. lz4 stays the default (fastest load; zstd-1 loads 1.3–1.6× slower for
+18 % less). Writing: lz4 2.2–5.5, zstd-1 1.2–3.8 M samples/s.
 
     python bench/bench_store.py [--samples N] [--repeat R] [--rounds K] [--skip-mcap] [--levels 1,3]
 Needs pyarrow (pip install '.[bench]').
