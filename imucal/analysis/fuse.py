@@ -32,6 +32,7 @@ from imucal.analysis.fuse_settings import (
     METHOD_DEFAULTS,
     SWEEP_PARAMETERS,
     SWEEP_TIME_CONSTANTS_S,
+    VQF_BIAS_CLIP_DPS,
     AccelFuse,
     CompensationFuse,
     ComplementaryFuse,
@@ -57,6 +58,8 @@ class FuseResult:
     notes: list[str] = field(default_factory=list)
     bias_sigma: np.ndarray | None = None
     """1σ of the bias estimate (N×3), rad/s, when the method gives one."""
+    warnings: list[str] = field(default_factory=list)
+    """What makes the attitude doubtful (a bias estimate held at its limit …), worded."""
 
     def euler_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r, p, y = quat.to_euler(self.q)
@@ -72,6 +75,23 @@ def _bias0(data: ImuData, initial: bool, notes: list[str]) -> np.ndarray:
         return np.zeros(3)
     notes.append(f"pre-flight gyro bias removed: {np.round(np.degrees(b), 4).tolist()} deg/s")
     return b
+
+
+def _at_limit_warnings(method: str, bias: np.ndarray, limit_rad_s: float,
+                       fraction: float = 0.05) -> list[str]:
+    """A warning when the method's own bias estimate (N×3, rad/s) sits at its limit (within
+    1 %) for more than ``fraction`` of the samples or at the end: the true bias is larger than
+    the method can follow, so its attitude drifts (an uncalibrated sensor: give
+    --calibration)."""
+    at = np.abs(np.atleast_2d(bias)) >= 0.99 * limit_rad_s
+    axes = [ax for j, ax in enumerate("xyz") if at[:, j].mean() > fraction or at[-1, j]]
+    if not axes:
+        return []
+    return [f"{method}: its gyro bias estimate sits at its limit of ±"
+            f"{math.degrees(limit_rad_s):g} deg/s on {', '.join(axes)} (for "
+            f"{100 * at.any(axis=1).mean():.0f} % of the recording): the gyro bias is larger "
+            "than the filter can follow and the attitude drifts; calibrate the gyro (imucal "
+            "calibrate, then --calibration cal.json) or start the recording still"]
 
 
 def _alignment_bias(data: ImuData, notes: list[str], seconds: float = 1.0):
@@ -139,8 +159,10 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
                                   b0_sigma=b0_sigma, temp=data.temp)
         return FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma)
     if isinstance(s, VqfFuse):
-        q, bq = vqf_attitude(g, a, t, offline=s.offline)
-        return FuseResult(s.method, q, bq, notes)
+        b = _bias0(data, s.initial_bias, notes)
+        q, bq = vqf_attitude(g - b, a, t, offline=s.offline)
+        warnings = _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
+        return FuseResult(s.method, q, bq + b, notes, warnings=warnings)
     q, bq, sigma = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau_s), with_sigma=True,
                           temp=data.temp)
     return FuseResult("smoother", q, bq, notes, sigma)

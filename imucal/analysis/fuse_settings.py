@@ -159,10 +159,19 @@ class VqfFuse:
     """``vqf`` / ``vqf-offline``: VQF (Laidig & Seel), online or offline."""
 
     offline: bool = False
+    initial_bias: bool = True
+    """As :attr:`GyroFuse.initial_bias`: VQF's own bias estimate is limited to
+    :data:`VQF_BIAS_CLIP_DPS`, far below an uncalibrated MPU-6050's bias (up to ±20 deg/s), so
+    the pre-flight bias is removed first and VQF tracks what is left."""
 
     @property
     def method(self) -> str:
         return "vqf-offline" if self.offline else "vqf"
+
+
+VQF_BIAS_CLIP_DPS = 2.0
+"""VQF's gyro bias limit, deg/s (the ``vqf`` package's default ``biasClip``): its estimate
+never leaves ±this."""
 
 
 @dataclass(frozen=True)

@@ -122,7 +122,10 @@ def fuse_cmd(
                            "mean": dr.mean(axis=0).tolist()},
         "yaw_note": YAW_NOTE,
         "notes": result.notes,
+        "warnings": list(result.warnings),
     }
+    for w in result.warnings:
+        warn(w)
     if json_out:
         print_json(with_load_warnings(obj, data))
         return

@@ -1,0 +1,117 @@
+"""The analysis commands' warnings and plausibility checks, against the simulator's truth:
+a result that cannot be trusted says so (stderr and --json "warnings")."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA, run_cli
+
+from imucal.analysis.drift import STILL_FACTOR, drift, motion_warning
+from imucal.analysis.fuse import fuse, inclination_rmse_deg
+from imucal.analysis.fuse_settings import VQF_BIAS_CLIP_DPS, fuse_settings
+from imucal.io.imu_data import ImuData
+from imucal.io.load import load_imu
+from imucal.sim.simulator import SimSettings, simulate
+
+
+def test_vqf_removes_the_preflight_bias_and_warns_at_its_limit(flight_session):
+    """An uncalibrated MPU-6050 (gyro bias up to ±20 deg/s, VQF follows ±2): with the pre-flight
+    bias removed first, as the other methods do, VQF's inclination is within 4° of the truth
+    and its total bias estimate within 0.1 deg/s of the simulator's; without it the estimate
+    sits at VQF's limit, the attitude is lost (> 15°) and a warning says so."""
+    d = load_imu(flight_session)
+    true_bias = np.asarray(d.truth_params["gyro_bias"])
+    assert np.abs(np.degrees(true_bias)).max() > 5 * VQF_BIAS_CLIP_DPS  # the case at hand
+    for m in ("vqf", "vqf-offline"):
+        r = fuse(d, fuse_settings(m))
+        assert inclination_rmse_deg(r.q, d.truth_q) < 4.0, m
+        assert np.abs(np.degrees(r.bias[-1] - true_bias)).max() < 0.1, m
+        assert any("pre-flight gyro bias removed" in n for n in r.notes), r.notes
+        assert r.warnings == [], r.warnings
+        raw = fuse(d, fuse_settings(m, initial_bias=False))
+        assert inclination_rmse_deg(raw.q, d.truth_q) > 15.0, m
+        assert len(raw.warnings) == 1 and "limit" in raw.warnings[0], raw.warnings
+        assert "--calibration" in raw.warnings[0]
+
+
+def test_fuse_json_carries_the_methods_warnings(flight_session):
+    proc = run_cli("fuse", flight_session, "--method", "vqf", "--json")
+    obj = json.loads(proc.stdout)
+    assert obj["warnings"] == [] and obj["inclination_rmse_deg"] < 4.0
+    assert math.degrees(max(abs(x) for x in obj["gyro_bias_estimate"])) > VQF_BIAS_CLIP_DPS
+
+
+def _arrays(name: str, acc, gyr, fs: float) -> ImuData:
+    n = len(acc)
+    return ImuData(np.arange(n) / fs, np.asarray(acc, float), np.asarray(gyr, float), None, fs,
+                   "csv", name)
+
+
+def test_drift_warns_a_session_moving_throughout(flight_session):
+    """±60° manoeuvres from start to end: the largest 1 s variance is only ≈ 20× the median one
+    (the old check, 100× the median, let it pass); against the sensor's noise floor it moved."""
+    d = load_imu(flight_session)
+    w = drift(d).warnings
+    assert any("sensor moved" in x for x in w), w
+    proc = run_cli("drift", ROOT_SAMPLES / "flight.mcap", "--json")
+    assert any("sensor moved" in x for x in json.loads(proc.stdout)["warnings"])
+
+
+ROOT_SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+@pytest.mark.parametrize("seed,dlpf,rate", [(1, 3, 100.0), (2, 0, 200.0), (3, 6, 50.0),
+                                            (4, 1, 400.0)])
+def test_drift_no_false_alarm_on_simulated_still_sessions(tmp_path, seed, dlpf, rate):
+    p = tmp_path / "still.mcap"
+    simulate(SimSettings(scenario="static", seed=seed, duration_s=40.0, dlpf_cfg=dlpf,
+                         rate_hz=rate)).write(p)
+    assert motion_warning(load_imu(p)) is None
+    assert motion_warning(load_imu(ROOT_SAMPLES / "static.mcap")) is None
+
+
+def _broad(name: str):
+    from scipy.io import loadmat
+
+    path = SHARED_DATA / "broad" / f"{name}.mat"
+    if not path.exists():
+        pytest.skip("shared BROAD data not present")
+    m = loadmat(path)
+    return m, float(np.squeeze(m["sampling_rate"]))
+
+
+def test_drift_no_false_alarm_on_real_still_recordings():
+    """Real sensors at rest (not MPU-6050s, so against its datasheet floor these are a test of
+    the factor's margin): imu_tk's Xsens first 48 s, the six poses of the Ferraris session, the
+    rests of BROAD trials; a BROAD trial as a whole (moving) is warned."""
+    xs = SHARED_DATA / "imu_tk_xsens"
+    if not xs.exists():
+        pytest.skip("shared data not present")
+    a = np.loadtxt(xs / "xsens_acc.mat")
+    g = np.loadtxt(xs / "xsens_gyro.mat")
+    m = a[:, 0] < 48.0
+    assert motion_warning(_arrays("xsens", (a[m, 1:] - 32768) / 414.5,
+                                  (g[m, 1:] - 32768) / 4775.0, 100.0)) is None
+    fer = SHARED_DATA / "madlab_ferraris"
+    rows = np.genfromtxt(fer / "example_ferraris_session.csv", delimiter=",", names=True)
+    for k, v in json.loads((fer / "example_ferraris_session_list.json").read_text()).items():
+        if k.endswith("rot"):
+            continue
+        r = rows[v["start"]:v["end"]]
+        acc = np.c_[r["acc_x"], r["acc_y"], r["acc_z"]]
+        gyr = np.radians(np.c_[r["gyr_x"], r["gyr_y"], r["gyr_z"]])
+        assert motion_warning(_arrays(k, acc, gyr, 102.4)) is None, k
+    for name in ("01_undisturbed_slow_rotation_A", "10_undisturbed_slow_translation_A",
+                 "21_undisturbed_fast_combined"):
+        mat, fs = _broad(name)
+        rest = slice(int(fs), int(28 * fs))  # the trials start with ≥ 30 s at rest
+        assert not np.squeeze(mat["movement"])[rest].any()
+        assert motion_warning(_arrays(name, mat["imu_acc"][rest], mat["imu_gyr"][rest],
+                                      fs)) is None, name
+        whole = motion_warning(_arrays(name, mat["imu_acc"], mat["imu_gyr"], fs))
+        assert whole is not None and f"{STILL_FACTOR:g}×" in whole, name
