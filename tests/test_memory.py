@@ -48,3 +48,28 @@ def test_inflight_drift_in_chunks_equals_whole_arrays(n, rate, window_s):
     g = rng.normal(size=(n, 3))
     a, b = inflight_drift(q, g, t, window_s), _inflight_whole(q, g, t, window_s)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_variance_norm_in_blocks_equals_whole_arrays():
+    from imucal.algo import static_intervals as si
+
+    def whole(x, window):
+        window = si._odd_window(window)
+        h, n = window // 2, len(x)
+        out = np.full(n, np.nan)
+        if n <= window:
+            return out
+        xc = np.asarray(x, dtype=np.float64) - np.mean(x, axis=0)
+        c1, c2 = np.zeros((n + 1, 3)), np.zeros((n + 1, 3))
+        np.cumsum(xc, axis=0, out=c1[1:])
+        np.cumsum(xc * xc, axis=0, out=c2[1:])
+        s1, s2 = c1[window:] - c1[:-window], c2[window:] - c2[:-window]
+        var = np.maximum((s2 - s1 * s1 / window) / (window - 1), 0.0)
+        out[h: n - h] = np.linalg.norm(var, axis=1)
+        return out
+
+    rng = np.random.default_rng(4)
+    for n in (5, 12, 65_547, 300_007):
+        x = rng.normal(size=(n, 3)) + 9.8
+        for window in (11, 1001):
+            assert np.array_equal(si.variance_norm(x, window), whole(x, window), equal_nan=True)

@@ -44,12 +44,17 @@ def variance_norm(x: np.ndarray, window: int) -> np.ndarray:
     c1 = np.zeros((n + 1, 3))
     c2 = np.zeros((n + 1, 3))
     np.cumsum(xc, axis=0, out=c1[1:])
-    np.cumsum(xc * xc, axis=0, out=c2[1:])
-    s1 = c1[window:] - c1[:-window]
-    s2 = c2[window:] - c2[:-window]
-    var = (s2 - s1 * s1 / window) / (window - 1)
-    np.maximum(var, 0.0, out=var)
-    out[h : n - h] = np.linalg.norm(var, axis=1)
+    xc *= xc  # in place: the same products as xc * xc, without another N×3 array
+    np.cumsum(xc, axis=0, out=c2[1:])
+    del xc
+    m = n + 1 - window  # centres; the rest row by row, a block of rows at a time (every value
+    for a in range(0, m, 1 << 16):  # is its row's own: the whole-array result, to the bit)
+        b = min(a + (1 << 16), m)
+        s1 = c1[a + window:b + window] - c1[a:b]
+        s2 = c2[a + window:b + window] - c2[a:b]
+        var = (s2 - s1 * s1 / window) / (window - 1)
+        np.maximum(var, 0.0, out=var)
+        out[h + a:h + b] = np.linalg.norm(var, axis=1)
     return out
 
 

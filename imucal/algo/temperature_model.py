@@ -118,12 +118,16 @@ class TemperatureBins:
 
 
 def bin_by_temperature(temp_c: np.ndarray, values: np.ndarray, width_c: float = 0.5,
-                       min_samples: int = 20, clip_mad: float = 4.0) -> TemperatureBins:
-    """Robust per-bin location of ``values`` (N × k) in temperature bins of ``width_c``."""
+                       min_samples: int = 20, clip_mad: float = 4.0,
+                       reorder_values: bool = False) -> TemperatureBins:
+    """Robust per-bin location of ``values`` (N × k) in temperature bins of ``width_c``.
+    ``reorder_values``: ``values`` (a float64 array of the caller's own, not needed after) may
+    be sorted by bin in place instead of copied (the same result; one N × k array less)."""
     temp_c = np.asarray(temp_c, dtype=float)
     values = np.asarray(values, dtype=float)
     ok = np.isfinite(temp_c) & np.all(np.isfinite(values), axis=1)
-    temp_c, values = temp_c[ok], values[ok]
+    if not ok.all():  # (a copy of values only when something is left out)
+        temp_c, values = temp_c[ok], values[ok]
     k = values.shape[1]
     if temp_c.size == 0:
         z = np.zeros((0, k))
@@ -131,7 +135,11 @@ def bin_by_temperature(temp_c: np.ndarray, values: np.ndarray, width_c: float = 
                                math.nan)
     idx = np.floor((temp_c - temp_c.min()) / width_c).astype(np.int64)
     order = np.argsort(idx, kind="stable")
-    idx, t_sorted, v_sorted = idx[order], temp_c[order], values[order]
+    idx, t_sorted = idx[order], temp_c[order]
+    own = reorder_values and values.dtype == np.float64 and values.flags.c_contiguous
+    v_sorted = values if own else np.empty_like(values)  # = values[order], a column at a time
+    for j in range(k):  # (issue 19 item 5)
+        v_sorted[:, j] = values[:, j][order]
     starts = np.flatnonzero(np.r_[True, idx[1:] != idx[:-1]])
     stops = np.r_[starts[1:], idx.size]
     keep = (stops - starts) >= min_samples

@@ -195,6 +195,24 @@ def _pose_samples(data: ImuData, ivs: list[StillInterval], n: int | None) -> np.
                            for iv in ivs])
 
 
+def _residual_norms(data: ImuData, ivs: list[StillInterval], g: float,
+                    bias: np.ndarray | None = None, matrix: np.ndarray | None = None,
+                    ) -> np.ndarray:
+    """‖a‖ − g (or ‖M (a − b)‖ − g) of every pose sample, the poses' samples in order: the
+    values of the concatenated samples (each row's own), computed a pose at a time without
+    the recording-sized copies and temporaries (issue 19 item 5)."""
+    out = np.empty(sum(iv.stop - iv.start for iv in ivs))
+    k = 0
+    for iv in ivs:
+        x = data.accel[iv.start:iv.stop]
+        if bias is not None and matrix is not None:
+            x = _apply(matrix, x - bias)
+        out[k:k + len(x)] = _norms(x)
+        k += len(x)
+    out -= g
+    return out
+
+
 def _six_means(ivs: list[StillInterval]) -> tuple[dict[str, np.ndarray], dict[str, int]]:
     means = np.array([iv.accel_mean for iv in ivs])
     groups, _ = sp.identify_poses(means)
@@ -363,9 +381,8 @@ def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResul
     if method == "multi" and len(ivs) < 4:
         raise ImucalError(_too_few(len(ivs), six_means))
 
-    samples = _pose_samples(data, ivs, None)
+    r0 = _residual_norms(data, ivs, g)
     norms_before = np.array([np.linalg.norm(iv.accel_mean) for iv in ivs])
-    r0 = _norms(samples) - g
     residual_before = float(np.sqrt(np.mean(r0 * r0)))
     fit = None
     sigma = None
@@ -396,8 +413,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResul
                 f"straight up and down, and a pose was {tilt:.0f}° off its axis — use --method "
                 "multi (the default), which fits poses of any orientation")
         model_reason = "six-position closed form (every axis once up and once down)"
-        samples = _pose_samples(data, ivs, None)
-        r0 = _norms(samples) - g
+        r0 = _residual_norms(data, ivs, g)
         residual_before = float(np.sqrt(np.mean(r0 * r0)))
         norms_before = np.array([np.linalg.norm(iv.accel_mean) for iv in ivs])
     else:
@@ -415,7 +431,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResul
         sigma = fit.sigma
         cost = fit.cost
     _sanity(bias, scale, angles, settings, accel_model)
-    r1 = _norms(_apply(matrix, samples - bias)) - g
+    r1 = _residual_norms(data, ivs, g, bias, matrix)
     residual_after = float(np.sqrt(np.mean(r1 * r1)))
     norms_after = np.array([np.linalg.norm((iv.accel_mean - bias) @ matrix.T) for iv in ivs])
 
@@ -437,7 +453,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResul
         norms_before=norms_before, norms_after=norms_after, gyro_bias=gb.bias,
         gyro_bias_sigma=gb.sigma, gyro_matrix=gyro["matrix"], gyro_matrix_sigma=gyro["sigma"],
         gyro_method=gyro["method"], earth_rate=gb.earth_rate_removed,
-        gyro_residual=gyro["residual"], cost=cost, samples_used=int(len(samples)),
+        gyro_residual=gyro["residual"], cost=cost, samples_used=int(len(r1)),
         temperature=temperature, warnings=warnings, source=data.name, multi_fit=fit,
         accel_model=accel_model, model_reason=model_reason, model_advice=advice,
         model_candidates=candidates, init_still_s=det.init_still_s,

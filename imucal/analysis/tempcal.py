@@ -285,9 +285,12 @@ def tempcal(data: ImuData, settings: TempcalSettings = DEFAULT_TEMPCAL,
     fit_settings = TemperatureFitSettings(order=settings.order, max_order=settings.max_order,
                                           bin_width_c=settings.bin_width_c,
                                           min_bin_samples=settings.min_bin_samples)
-    both = np.concatenate([data.accel, data.gyro], axis=1)[keep]
+    both = np.empty((int(keep.sum()), 6))  # = concatenate([accel, gyro], axis=1)[keep], column
+    for j in range(6):  # by column: no N×6 copy before the selection (issue 19 item 5)
+        both[:, j] = (data.accel if j < 3 else data.gyro)[:, j % 3][keep]
     bins = bin_by_temperature(ts[keep], both, settings.bin_width_c, settings.min_bin_samples,
-                              fit_settings.clip_mad)
+                              fit_settings.clip_mad, reorder_values=True)
+    del both  # sorted by bin in place: no further use
     need = (settings.order or settings.max_order) + 3
     if bins.temp_c.size < need:
         raise ImucalError(f"{what}: only {bins.temp_c.size} temperature bins of "
