@@ -115,3 +115,40 @@ def test_drift_no_false_alarm_on_real_still_recordings():
                                       fs)) is None, name
         whole = motion_warning(_arrays(name, mat["imu_acc"], mat["imu_gyr"], fs))
         assert whole is not None and f"{STILL_FACTOR:g}×" in whole, name
+
+
+def test_preflight_json_has_the_warnings_stderr_gives(tmp_path):
+    """docs/conventions.md §3: calibrate's --json always has "warnings", what stderr said."""
+    ground = tmp_path / "ground.mcap"
+    simulate(SimSettings(scenario="preflight", seed=2, duration_s=20.0)).write(ground)
+    proc = run_cli("calibrate", ground, "--method", "preflight", "--latitude", "50.45",
+                   "--json")
+    obj = json.loads(proc.stdout)
+    assert "no --calibration given" in proc.stderr
+    assert len(obj["warnings"]) == 1 and obj["warnings"][0].startswith("no --calibration given")
+    assert "horizontal Earth rate" in obj["preflight"]["notes"][0]  # a note, not a warning
+    cal = tmp_path / "cal.json"
+    run_cli("calibrate", ROOT_SAMPLES / "six_position.mcap", "-o", cal)
+    proc = run_cli("calibrate", ground, "--method", "preflight", "--calibration", cal, "--json")
+    assert json.loads(proc.stdout)["warnings"] == [] and "warning" not in proc.stderr
+
+
+@pytest.mark.parametrize("seed", [-1, True, 1.5])
+def test_simulator_refuses_a_bad_seed(seed):
+    from imucal.errors import ImucalError
+
+    with pytest.raises(ImucalError, match="non-negative integer"):
+        SimSettings(seed=seed)
+
+
+def test_simulate_and_demo_refuse_a_negative_seed(tmp_path):
+    from conftest import assert_one_line_error
+
+    out = tmp_path / "neg.mcap"
+    assert_one_line_error(run_cli("simulate", "static", "--duration", "5", "--seed", "-1",
+                                  "-o", out, check=False), "seed", "non-negative")
+    assert not out.exists()
+    demo = tmp_path / "demo"
+    proc = run_cli("demo", "--seed", "-1", "-o", demo, check=False)
+    assert_one_line_error(proc, "seed", "non-negative")
+    assert not demo.exists()

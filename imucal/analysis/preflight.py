@@ -50,6 +50,9 @@ class PreflightResult:
     earth_rate: str
     base: Calibration | None
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    """What the user should act on (no base calibration given …), worded; stderr and --json
+    "warnings" (docs/conventions.md §3)."""
 
     def calibration(self) -> Calibration:
         b = self.base
@@ -124,9 +127,11 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
     sigma = np.sqrt(h_sigma ** 2 * (1 - up ** 2) + (v_sigma * up) ** 2 + math.radians(0.005) ** 2)
     m = np.eye(3) if base is None else base.gyro_matrix
     b0 = np.zeros(3) if base is None else base.gyro_bias
+    warnings = []
     if base is None:
-        notes.append("no --calibration given: the accelerometer and gyro matrices written are "
+        warnings.append("no --calibration given: the accelerometer and gyro matrices written are "
                      "the identity; give the calibration file to keep them")
     k = max(1, int(math.ceil(len(t) / 200)))
     return PreflightResult(residual, sigma, b0 + np.linalg.solve(m, residual), up,
-                           data.duration_s, frac, t[::k], drift[::k], earth, base, notes)
+                           data.duration_s, frac, t[::k], drift[::k], earth, base, notes,
+                           warnings)

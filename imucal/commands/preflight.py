@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from rich.markup import escape
 
-from imucal.commands.common import console, load_input, print_json, warn
+from imucal.commands.common import console, load_input, print_json, warn, with_load_warnings
 
 
 def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
@@ -26,11 +26,13 @@ def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
     if output is not None:
         with atomic_output(output) as tmp:
             write_calibration(tmp, obj)
-    for n in res.notes:
-        warn(n)
-    if json_out:
-        print_json(obj)
+    for w in res.warnings:
+        warn(w)
+    if json_out:  # the warnings as the other calibrate path gives them (not in the file)
+        print_json(with_load_warnings({**obj, "warnings": list(res.warnings)}, data))
         return
+    for n in res.notes:
+        console.print(f"  note: {escape(n)}")
     console.print(f"{escape(data.name)}: pre-flight gyro calibration over {res.seconds:.1f} s "
                   f"({res.still_fraction:.0%} still)")
     deg = np.degrees

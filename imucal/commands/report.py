@@ -180,6 +180,7 @@ def demo_cmd(
     )
     from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
+    SimSettings(seed=seed)  # a bad seed refused before the folder is made
     output = check_demo_folder(output_dir, force)
     t0 = time.perf_counter()
     try:

@@ -139,6 +139,10 @@ class SimSettings:
             raise ImucalError(
                 f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}"
             )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
+                or self.seed < 0:
+            raise ImucalError(f"the seed must be a non-negative integer (0, 1, 2 …), not "
+                              f"{self.seed!r}")
         if self.accel_range_g is not None and self.accel_range_g not in mpu6050.ACCEL_RANGES:
             raise ImucalError(f"accelerometer range must be one of {mpu6050.ACCEL_RANGES} g")
         if self.gyro_range_dps is not None and self.gyro_range_dps not in mpu6050.GYRO_RANGES:
