@@ -98,6 +98,52 @@ def test_fuse_and_sweep_json_carry_the_input_warnings(tmp_path):
     assert warnings and all(w.startswith("test.BIN: ") and w in proc.stderr for w in warnings)
 
 
+@pytest.mark.parametrize("args", [
+    ("export", SAMPLES / "flight.mcap", "-o"), ("fuse", SAMPLES / "flight.mcap", "-o"),
+    ("calibrate", SAMPLES / "multi_position.mcap", "-o"),
+    ("drift", SAMPLES / "static.mcap", "--kalibr"), ("report", SAMPLES / "static.mcap", "--summary")])
+def test_no_analysis_output_replaces_a_recording(tmp_path, args):
+    command, source, option = args
+    for recording in (SAMPLES / "static.mcap", FLIGHT / "test.BIN",
+                      FLIGHT / "sample_log_small.ulg"):
+        target = tmp_path / f"kept{recording.suffix}"
+        target.write_bytes(recording.read_bytes())
+        before = target.read_bytes()
+        extra = ("-o", tmp_path / "r.html") if command == "report" else ()
+        proc = run_cli(command, source, option, target, *extra, check=False)
+        assert_one_line_error(proc, f"{option} {target}", "a recording", "another output name")
+        assert proc.returncode == 2 and target.read_bytes() == before
+
+
+def test_session_writers_refuse_an_existing_file_unless_force(tmp_path):
+    kept = tmp_path / "kept.mcap"
+    kept.write_bytes((SAMPLES / "static.mcap").read_bytes())
+    before = kept.read_bytes()
+    cut = _truncated(tmp_path)
+    for args in (("repair", cut, "-o", kept),
+                 ("simulate", "static", "--duration", "2", "-o", kept)):
+        proc = run_cli(*args, check=False)
+        assert_one_line_error(proc, "already exists", "--force")
+        assert proc.returncode == 2 and kept.read_bytes() == before
+    run_cli("repair", cut, "-o", kept, "--force")
+    assert kept.read_bytes() != before and kept.read_bytes()[:8] == before[:8]
+    replaced = kept.read_bytes()
+    run_cli("simulate", "static", "--duration", "2", "-o", kept, "--force")
+    assert kept.read_bytes() not in (before, replaced)
+
+
+def test_in_place_output_through_a_symlink_replaces_the_file_it_leads_to(tmp_path):
+    from imucal.io.output import atomic_output
+
+    real = tmp_path / "real.json"
+    real.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    with atomic_output(link) as tmp:
+        tmp.write_text("new")
+    assert link.is_symlink() and real.read_text() == "new" and link.read_text() == "new"
+
+
 def _csv(tmp_path, name: str, header: str, rows: list[str]):
     path = tmp_path / name
     path.write_text(header + "\n" + "\n".join(rows) + "\n")

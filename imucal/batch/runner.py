@@ -69,7 +69,7 @@ def expand_inputs(patterns: Iterable[str | Path]) -> list[Path]:
     seen: set[str] = set()
 
     def add(p: Path) -> None:
-        key = os.path.normpath(os.path.abspath(p))
+        key = os.path.realpath(p)  # a link to a file already listed is the same file
         if key not in seen:
             seen.add(key)
             out.append(p)

@@ -131,10 +131,16 @@ def _with_progress(command: str, files: list[Path], options: dict[str, Any], set
         def done(row: dict[str, Any]) -> None:
             prog.advance(task)
             if not row["ok"]:
-                prog.console.print(f"[red]failed:[/] {escape(row['file'])}: "
-                                   f"{escape(str(row['error']))}")
+                prog.console.print(f"[red]failed:[/] {escape(_failure(row))}", soft_wrap=True)
 
         return run_batch(command, files, options, settings, reports, done)
+
+
+def _failure(row: dict[str, Any]) -> str:
+    """A failed row as one line: the file, then its error (which often names it already)."""
+    file, error = str(row["file"]), str(row["error"])
+    named = error.startswith((f"{file}:", f"{Path(file).name}:"))
+    return error if named else f"{file}: {error}"
 
 
 def _write_summary(path: Path, command: str, doc: dict[str, Any]) -> None:
@@ -176,7 +182,7 @@ def _print(command: str, doc: dict[str, Any]) -> None:
     console.print(t)
     for row in doc["results"]:
         if not row["ok"]:
-            console.print(f"  [red]failed:[/] {escape(row['file'])}: {escape(str(row['error']))}")
+            console.print(f"  [red]failed:[/] {escape(_failure(row))}", soft_wrap=True)
     for o in doc["outliers"]:
         console.print(f"  [bold red]outlier:[/] {escape(o['board'])} {escape(o['parameter'])} = "
                       f"{o['value']:.6g} (median of the boards {o['median']:.6g}, robust z "

@@ -45,7 +45,7 @@ def import_cmd(
     from imucal.io.output import atomic_output, check_outputs, refuse_existing
     from imucal.logs.import_session import import_log
 
-    check_outputs({"-o": output}, [log])  # before the log is read: the error is the only line
+    check_outputs({"-o": output}, [log], sessions=True)  # before the log is read: the error is the only line
     refuse_existing("-o", output, force)
     data = load_input(log, imu=imu, topic=topic)
     if data.log_info is None:

@@ -18,6 +18,9 @@ def repair_cmd(
                                            show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Where to write the complete "
                                          "session (never over the input).", show_default=False)],
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace an existing file at -o (the old file stays until the new "
+        "one is complete).")] = False,
 ) -> None:
     """Recover a session cut short by a crash, power loss or an unplugged cable, or damaged on
     disk.
@@ -25,11 +28,12 @@ def repair_cmd(
     Every complete chunk whose CRC checks out is kept — also those after a damaged one — and
     written as a complete, indexed file; a damaged chunk is left out (its samples show as
     dropped)."""
-    from imucal.io.output import atomic_output, check_outputs
+    from imucal.io.output import atomic_output, check_outputs, refuse_existing
     from imucal.session.reader import read_session, truncation_reason
     from imucal.session.writer import write_session
 
-    check_outputs({"-o": output}, [broken])
+    check_outputs({"-o": output}, [broken], sessions=True)
+    refuse_existing("-o", output, force)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         session = read_session(broken)

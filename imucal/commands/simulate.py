@@ -64,6 +64,9 @@ def simulate_cmd(
     = 0.0,
     compression: CompressionOption = Compression.LZ4,
     ros_imu: RosImuFlag = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace an existing file at -o (the old file stays until the new "
+        "one is complete).")] = False,
 ) -> None:
     """Simulate an MPU-6050 recording, with its ground truth, into a session file.
 
@@ -71,8 +74,10 @@ def simulate_cmd(
     DLPF, bias random walk, temperature drift, the Earth's rotation and local gravity. Truth
     (attitude, rates, the true errors and noise parameters) is stored in the session for tests
     and evaluation."""
+    from imucal.io.output import atomic_output, refuse_existing
     from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
+    refuse_existing("-o", output, force)
     scenario_name = Scenario(scenario).value
 
     settings = SimSettings(
@@ -83,8 +88,6 @@ def simulate_cmd(
         warmup=WarmupSettings(start_c=temp_from, end_c=temp_to, run=run,
                               scale_tempco_ppm_per_c=scale_tempco),
     )
-    from imucal.io.output import atomic_output
-
     sim = simulate(settings)
     output.parent.mkdir(parents=True, exist_ok=True)
     with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),

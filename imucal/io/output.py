@@ -42,12 +42,36 @@ def same_file(a: str | Path, b: str | Path) -> bool:
     return False
 
 
+RECORDING_MAGIC = {
+    b"\x89MCAP0\r\n": "an MCAP session",
+    b"ULog\x01\x12\x35": "a PX4 ULog",
+    b"\xa3\x95\x80": "an ArduPilot DataFlash log",
+    b"#ROSBAG V2.0": "a ROS 1 bag",
+    b"SQLite format 3\x00": "a ROS 2 bag's database (SQLite)",
+}
+"""The first bytes of the recordings an analysis output must never replace."""
+
+
+def recording_kind(path: str | Path) -> str | None:
+    """What recording the regular file at ``path`` is (from its first bytes), or None."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(16)
+    except OSError:
+        return None
+    return next((kind for magic, kind in RECORDING_MAGIC.items() if head.startswith(magic)),
+                None)
+
+
 def check_outputs(outputs: Mapping[str, str | Path | None],
-                  inputs: Iterable[str | Path | None], *, folders: bool = True) -> None:
+                  inputs: Iterable[str | Path | None], *, folders: bool = True,
+                  sessions: bool = False) -> None:
     """Refuse outputs that are inputs, or that are each other (``outputs``: option name → path;
-    ``None`` entries are skipped), and — with ``folders`` — outputs whose folder does not exist
-    (:func:`check_output_folders`). Called before any input is read, so the error is the only
-    thing printed. Raises ImucalError naming the problem and the fix."""
+    ``None`` entries are skipped), an output that would replace a recording (a session or a
+    flight log) unless ``sessions`` (a command that writes sessions: it refuses any existing
+    file unless --force, :func:`refuse_existing`), and — with ``folders`` — outputs whose
+    folder does not exist (:func:`check_output_folders`). Called before any input is read, so
+    the error is the only thing printed. Raises ImucalError naming the problem and the fix."""
     ins = [Path(p) for p in inputs if p is not None]
     outs = [(name, Path(p)) for name, p in outputs.items() if p is not None]
     for name, out in outs:
@@ -64,6 +88,11 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
                 raise ImucalError(
                     f"{name} {out} and {other_name} {other} are the same file; give them "
                     "different names (nothing was written)")
+    for name, out in [] if sessions else outs:
+        kind = recording_kind(out) if out.is_file() else None
+        if kind is not None:
+            raise ImucalError(f"{name} {out} is {kind}, a recording: imucal never writes over "
+                              "one; choose another output name (nothing was written)")
     if folders:
         check_output_folders(outputs)
 
@@ -111,6 +140,8 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     on any error it is removed and ``path`` is untouched. OS errors (a missing folder, no
     permission, a full disk) become an ImucalError naming ``path``."""
     path = Path(path)
+    if path.is_symlink():  # replace the file the link leads to, and keep the link
+        path = Path(os.path.realpath(path))
     if path.is_dir():
         raise ImucalError(f"{path} is a directory; give a file name for the output")
     if _is_special(path):
