@@ -165,7 +165,7 @@ def _values_without_pydantic() -> None:
     core = getattr(typer, "core", None)
     parameter = getattr(core, "_TyperParameter", None)
     process = getattr(parameter, "process_value", None)
-    if process is None or getattr(process, "imucal_light", False) or \
+    if parameter is None or process is None or getattr(process, "imucal_light", False) or \
             not hasattr(parameter, "get_runtime_param"):
         return
     try:
