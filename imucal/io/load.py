@@ -72,6 +72,16 @@ ACCEL_LIMIT_G = 32.0
 GYRO_LIMIT_DPS = 4000.0
 """Twice the MPU-6050's widest ranges (±16 g, ±2000 deg/s): a calibrated reading may exceed a
 range a little, a value beyond these was never measured by the chip."""
+LOG_ACCEL_LIMIT_G = 320.0
+LOG_GYRO_LIMIT_DPS = 40000.0
+"""Flight logs: ten times the widest ranges of any IMU a flight controller logs (±32 g,
+±4000 deg/s: ICM-45686; most are ±16 g / ±2000 deg/s, BMI088 ±24 g). A sensor clips at its range
+and the logged value is at most its calibration's few percent beyond, so a real flight, a crash
+included, never exceeds these; a value beyond them is a corrupt record (ULog and DataFlash carry
+no checksum: one flipped exponent bit makes 9.8 m/s² read 1.8e20, docs/flight-logs.md)."""
+LOG_TEMP_LIMITS_C = (-100.0, 200.0)
+"""Flight logs: IMU die temperatures beyond these are corrupt (the chips work from −40 to 85 °C,
+heated boards hold 45–85 °C; nothing logs −100 or 200 °C and keeps measuring)."""
 
 
 def _enough(data: ImuData, path: Path) -> ImuData:
@@ -79,6 +89,33 @@ def _enough(data: ImuData, path: Path) -> ImuData:
         raise ImucalError(f"{path.name}: {data.n} sample(s): at least {MIN_SAMPLES} are needed "
                           "(a sample rate needs two)")
     return data
+
+
+def beyond_limits(values, limit: float):
+    """Per sample (row of an N×3 array): not finite, or an axis beyond ±``limit`` — the one
+    plausibility test of the CSV loader and the flight-log readers."""
+    import numpy as np
+
+    v = np.asarray(values, float)
+    with np.errstate(invalid="ignore"):
+        return ~(np.abs(v) <= limit).all(axis=-1)
+
+
+def impossible_log_samples(accel, gyro, temp=None) -> dict[str, object]:
+    """Masks of the flight-log samples whose values no IMU measures (``accel``, ``gyro``,
+    ``temp``: not finite or beyond LOG_ACCEL_LIMIT_G / LOG_GYRO_LIMIT_DPS / LOG_TEMP_LIMITS_C)."""
+    import numpy as np
+
+    from imucal.mpu6050 import G0
+
+    out = {"accel": beyond_limits(accel, LOG_ACCEL_LIMIT_G * G0),
+           "gyro": beyond_limits(gyro, np.radians(LOG_GYRO_LIMIT_DPS))}
+    if temp is not None:
+        lo, hi = LOG_TEMP_LIMITS_C
+        t = np.asarray(temp, float)
+        with np.errstate(invalid="ignore"):
+            out["temp"] = ~((t >= lo) & (t <= hi))
+    return out
 
 
 def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
@@ -91,8 +128,8 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
     u = units or CsvUnits()
     for name, values, limit, unit in (("accel", data.accel, ACCEL_LIMIT_G * G0, "m/s²"),
                                       ("gyro", data.gyro, np.radians(GYRO_LIMIT_DPS), "rad/s")):
-        peak = float(np.max(np.abs(values)))
-        if peak > limit:
+        if beyond_limits(values, limit).any():
+            peak = float(np.max(np.abs(values)))
             opt = (f"--accel-unit {u.accel_unit}" if name == "accel"
                    else f"--gyro-unit {u.gyro_unit}")
             raise ImucalError(

@@ -242,29 +242,143 @@ def attitude_on(t: np.ndarray, t_ref: np.ndarray | None, q_ref: np.ndarray,
     return out
 
 
-def to_imu_data(log: LogImu, name: str):
-    """ImuData (t from the first sample; the log time of t = 0 in log_info) for the analyses."""
-    from imucal.io.imu_data import ImuData
+EDGE_JUMP_PERIODS = 1000
+EDGE_JUMP_S = 1.0
+"""A first or last sample alone beyond a step of more than this many median periods (and
+seconds) is a corrupt time stamp, not a recording that resumed for one sample."""
 
-    t = np.asarray(log.t_s, float)
-    order = np.argsort(t, kind="stable")
-    if np.any(order != np.arange(t.size)):
-        log.notes.append("samples were out of time order in the log; sorted")
-        t, log.accel, log.gyro = t[order], log.accel[order], log.gyro[order]
-        if log.temp is not None:
-            log.temp = log.temp[order]
-    keep = np.concatenate([[True], np.diff(t) > 0]) if t.size else np.zeros(0, bool)
+
+def out_of_sequence(t: np.ndarray) -> np.ndarray:
+    """The samples whose time stamps break the log's sequence (True = drop), so that the rest
+    increases strictly. At each step back (a time equal to or before the previous one) the
+    shorter side is dropped: the samples before the step that lie after it (a stamp that jumped
+    ahead and the next sample came back) or those from the step on that lie before the previous
+    stamp (a stamp set back, or repeated); on a tie the later ones. A jump ahead that the next
+    samples do not come back from is a real gap and is kept. A first or last sample alone beyond
+    ``EDGE_JUMP_PERIODS`` median periods (and ``EDGE_JUMP_S``) is dropped too: there is no next
+    sample to come back, and one sample is not a recording that resumed."""
+    n = t.size
+    bad = np.zeros(n, bool)
+    if n < 2:
+        return bad
+    for s in (np.flatnonzero(np.diff(t) <= 0) + 1).tolist():  # few, and only in damaged logs
+        if bad[s]:
+            continue
+        kept_before = np.flatnonzero(~bad[:s])
+        if not kept_before.size:
+            continue
+        p = int(kept_before[-1])
+        if t[p] < t[s]:
+            continue  # an earlier drop resolved it
+        ahead = t[kept_before] >= t[s]
+        back = kept_before[kept_before.size - int(np.argmin(ahead[::-1])):] if not ahead.all() \
+            else kept_before
+        rest = t[s:] <= t[p]
+        fwd = int(np.argmin(rest)) if not rest.all() else n - s
+        if back.size < fwd:
+            bad[back] = True
+        else:
+            bad[s:s + fwd] = True
+    k = np.flatnonzero(~bad)
+    if k.size >= 3:
+        d = np.diff(t[k])
+        jump = max(EDGE_JUMP_S, EDGE_JUMP_PERIODS * float(np.median(d)))
+        if d[0] > jump:
+            bad[k[0]] = True
+        if d[-1] > jump:
+            bad[k[-1]] = True
+    return bad
+
+
+def _placeholder_temperature(temp: np.ndarray | None) -> bool:
+    """A temperature that is exactly 0.0 °C (or NaN) on every sample is a field the driver
+    never filled (PX4 logs 0 for sensors without a temperature): no temperature."""
+    if temp is None or not temp.size:
+        return False
+    v = np.asarray(temp, float)
+    return bool(np.all(np.isnan(v)) or (np.all(v == 0.0)))
+
+
+def _first(t: np.ndarray, mask: np.ndarray, t_base_ns: int, stamp_bad: bool = False) -> str:
+    """Where the first dropped sample is: its number in the source and its log time (for a
+    corrupt stamp, that of the sample before it)."""
+    i = int(np.flatnonzero(mask)[0])
+    if stamp_bad and i > 0:
+        return (f"first: sample {i + 1} of {t.size}, after log time "
+                f"{t_base_ns * 1e-9 + float(t[i - 1]):.6f} s")
+    return f"first: sample {i + 1} of {t.size}, log time {t_base_ns * 1e-9 + float(t[i]):.6f} s"
+
+
+def _clean(log: LogImu, t: np.ndarray) -> np.ndarray:
+    """Drop the samples no IMU produced (values beyond any IMU's range, non-finite, impossible
+    temperatures) and those whose time stamps break the sequence, each named in a warning; the
+    dropped samples become gaps. Returns the kept times; log's arrays are cut to match."""
+    from imucal.io.load import (
+        LOG_ACCEL_LIMIT_G,
+        LOG_GYRO_LIMIT_DPS,
+        LOG_TEMP_LIMITS_C,
+        impossible_log_samples,
+    )
+
+    label = log.source.label
+    if _placeholder_temperature(log.temp):
+        what = "NaN" if np.isnan(log.temp[0]) else "exactly 0.0 °C"
+        log.notes.append(f"{label}: the temperature is {what} on every sample (a placeholder "
+                         "the driver never filled): taken as no temperature")
+        log.temp = None
+        log.source.temperature = False
+    masks = impossible_log_samples(log.accel, log.gyro, log.temp)
+    value_bad = np.zeros(t.size, bool)
+    for m in masks.values():
+        value_bad |= m
+    if value_bad.any():
+        words = {"accel": f"accelerometer non-finite or beyond ±{LOG_ACCEL_LIMIT_G:g} g",
+                 "gyro": f"gyro non-finite or beyond ±{LOG_GYRO_LIMIT_DPS:g} deg/s",
+                 "temp": "temperature non-finite or outside "
+                         f"{LOG_TEMP_LIMITS_C[0]:g}…{LOG_TEMP_LIMITS_C[1]:g} °C"}
+        parts = ", ".join(f"{int(m.sum())} {words[k]}" for k, m in masks.items() if m.any())
+        log.warnings.append(
+            f"{label}: {int(value_bad.sum())} sample(s) with values no IMU measures dropped "
+            f"({parts}; {_first(t, value_bad, log.t_base_ns)}): corrupt records (the log format "
+            "carries no checksum); counted as gaps")
+    keep = ~value_bad
+    time_bad = np.zeros(t.size, bool)
+    time_bad[keep] = out_of_sequence(t[keep])
+    if time_bad.any():
+        log.warnings.append(
+            f"{label}: {int(time_bad.sum())} sample(s) with a time stamp out of sequence "
+            "dropped (repeated, going back, or jumping ahead with the next sample coming back; "
+            f"{_first(t, time_bad, log.t_base_ns, True)}): corrupt time stamps; counted as gaps")
+    keep &= ~time_bad
     if not keep.all():
-        log.notes.append(f"{int((~keep).sum())} samples with a repeated timestamp dropped")
         t, log.accel, log.gyro = t[keep], log.accel[keep], log.gyro[keep]
         if log.temp is not None:
             log.temp = log.temp[keep]
+    return t
+
+
+def to_imu_data(log: LogImu, name: str):
+    """ImuData (t from the first sample; the log time of t = 0 in log_info) for the analyses.
+    Samples no IMU produced and time stamps out of sequence are dropped with a warning
+    (:func:`_clean`); the source's figures are those of the samples kept."""
+    from imucal.io.imu_data import ImuData
+
+    t = np.asarray(log.t_s, float)
+    if log.format == "ros2 bag":  # messages may arrive out of stamp order: not damage
+        order = np.argsort(t, kind="stable")
+        if np.any(order != np.arange(t.size)):
+            log.notes.append("samples were out of time order in the bag; sorted")
+            t, log.accel, log.gyro = t[order], log.accel[order], log.gyro[order]
+            if log.temp is not None:
+                log.temp = log.temp[order]
+    n_read = t.size
+    t = _clean(log, t)
     if t.size == 0:
         raise ImucalError(f"{name}: the source {log.source.label} holds no samples")
-    finite = np.isfinite(log.accel).all(axis=1) & np.isfinite(log.gyro).all(axis=1)
-    if not finite.all():
-        raise ImucalError(f"{name}: {int((~finite).sum())} samples of {log.source.label} are "
-                          "not finite (NaN/inf): the log is damaged there")
+    if t.size != n_read:
+        rate_s, dur_s, gaps_s = describe_stream(t)
+        log.source.samples, log.source.rate_hz = int(t.size), rate_s
+        log.source.duration_s, log.source.gaps = dur_s, gaps_s
     rate, gaps = rate_and_gaps(t)
     ref = None
     if log.attitude_q is not None:

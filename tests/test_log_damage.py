@@ -1,0 +1,228 @@
+"""Damage inside flight-log records: ULog and DataFlash carry no checksum, so a flipped bit is a
+value or a time stamp no IMU produced. The damaged files are made in tmp_path from the shared
+logs (docs/flight-logs.md, "Damaged logs")."""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA, run_cli
+
+FLIGHT = SHARED_DATA / "flight_logs"
+needs_data = pytest.mark.skipif(not (FLIGHT / "test.BIN").exists(),
+                                reason="shared flight logs not present")
+
+_ULOG_SIZES = {"int8_t": 1, "uint8_t": 1, "bool": 1, "char": 1, "int16_t": 2, "uint16_t": 2,
+               "int32_t": 4, "uint32_t": 4, "float": 4, "int64_t": 8, "uint64_t": 8,
+               "double": 8}
+
+
+def _dataflash_imu_records(path: Path) -> tuple[list[int], dict[str, int]]:
+    """File offsets of the IMU records of instance 0 (in order), and each field's byte offset
+    inside a record (after the 3-byte header)."""
+    from pymavlink import DFReader
+
+    r = DFReader.DFReader_binary(str(path))
+    fmt = r.formats[r.name_to_id["IMU"]]
+    sizes = {"Q": 8, "f": 4, "I": 4, "B": 1, "H": 2}
+    pos, field = 3, {}
+    for c, f in zip(fmt.columns, fmt.format, strict=True):
+        field[c] = pos
+        pos += sizes[f]
+    raw = path.read_bytes()
+    ofs = sorted(int(o) for o in r.offsets[r.name_to_id["IMU"]])
+    # test.BIN logs instance 0 as IMU and instance 1 as IMU2: these are instance 0's
+    assert all(raw[o + 2] == r.name_to_id["IMU"] for o in ofs) and len(ofs) == 45
+    return ofs, field
+
+
+def _ulog_field_offsets(path: Path, topic: str, field: str) -> list[int]:
+    """File offsets of ``field`` (e.g. accelerometer_m_s2[2]) in every data message of topic."""
+    from pyulog import ULog
+
+    fmt = ULog(str(path), message_name_filter_list=[topic]).message_formats[topic]
+    base, _, idx = field.partition("[")
+    off = 0
+    for ftype, n, name in fmt.fields:
+        if name == base:
+            off += _ULOG_SIZES[ftype] * (int(idx[:-1]) if idx else 0)
+            break
+        off += _ULOG_SIZES[ftype] * max(n, 1)
+    raw = path.read_bytes()
+    pos, ids, out = 16, set(), []
+    while pos + 3 <= len(raw):
+        size, kind, body = raw[pos] | raw[pos + 1] << 8, raw[pos + 2], pos + 3
+        if kind == ord("A") and raw[body + 3: body + size].decode() == topic:
+            ids.add(struct.unpack_from("<H", raw, body + 1)[0])
+        elif kind == ord("D") and struct.unpack_from("<H", raw, body)[0] in ids:
+            out.append(body + 2 + off)
+        pos = body + size
+    return out
+
+
+def _damaged_bin(tmp_path: Path, name: str, edit) -> tuple[Path, list[int], dict[str, int]]:
+    src = FLIGHT / "test.BIN"
+    ofs, field = _dataflash_imu_records(src)
+    b = bytearray(src.read_bytes())
+    edit(b, ofs, field)
+    out = tmp_path / name
+    out.write_bytes(bytes(b))
+    return out, ofs, field
+
+
+def _flip_top_byte(b: bytearray, at: int) -> None:
+    b[at + 3] ^= 0x20  # the float's top byte: exponent + 64, 9.8 → 1.8e20
+
+
+# ------------------------------------------------------------------ impossible values
+@needs_data
+def test_a_flipped_bit_in_a_dataflash_accel_is_dropped_and_named(tmp_path):
+    from imucal.logs import read_log
+
+    path, ofs, field = _damaged_bin(
+        tmp_path, "flip.BIN", lambda b, o, f: _flip_top_byte(b, o[9] + f["AccZ"]))
+    clean = read_log(FLIGHT / "test.BIN")
+    bad = read_log(path)
+    assert bad.n == clean.n - 1 == 44
+    assert np.array_equal(bad.accel, np.delete(clean.accel, 9, axis=0))
+    assert np.array_equal(bad.t, np.delete(clean.t, 9))
+    assert bad.dropped == clean.dropped + 1  # the dropped sample is a gap
+    warn = " ".join(bad.log_info["warnings"])
+    assert "IMU[0]: 1 sample(s) with values no IMU measures dropped" in warn
+    assert "sample 10 of 45" in warn and "320 g" in warn
+    assert bad.log_info["source"]["samples"] == 44
+    proc = run_cli("export", path, "-o", tmp_path / "x.csv")
+    assert "no IMU measures" in proc.stderr
+    az = np.genfromtxt(tmp_path / "x.csv", delimiter=",", names=True)["az"]
+    assert az.size == 44 and np.abs(az).max() < 20
+    res = json.loads(run_cli("import", path, "-o", tmp_path / "s.mcap", "--json").stdout)
+    assert res["samples"] == 44 and res["accel_range_g"] == 2  # not ±16 g for one bad value
+
+
+@needs_data
+def test_non_finite_values_and_temperatures_are_dropped(tmp_path):
+    from imucal.logs import read_log
+
+    def edit(b, o, f):
+        struct.pack_into("<f", b, o[3] + f["GyrY"], float("nan"))
+        struct.pack_into("<f", b, o[20] + f["T"], 4.4e20)  # T's top byte flipped, about
+        struct.pack_into("<f", b, o[30] + f["AccX"], float("-inf"))
+
+    path, _, _ = _damaged_bin(tmp_path, "nan.BIN", edit)
+    clean = read_log(FLIGHT / "test.BIN")
+    bad = read_log(path)  # was an error for the whole log: now the rest is read
+    assert bad.n == clean.n - 3
+    assert np.array_equal(bad.gyro, np.delete(clean.gyro, [3, 20, 30], axis=0))
+    assert np.array_equal(bad.temp, np.delete(clean.temp, [3, 20, 30]))
+    assert read_log(path, _sel(1)).n == clean.n  # IMU2 is untouched
+    warns = " ".join(bad.log_info["warnings"])
+    assert "3 sample(s) with values no IMU measures" in warns and "sample 4 of 45" in warns
+    assert "gyro non-finite" in warns and "temperature non-finite or outside" in warns
+    assert "accelerometer non-finite" in warns
+
+
+def _sel(i: int):
+    from imucal.logs import SourceSelection
+
+    return SourceSelection(imu=i)
+
+
+@needs_data
+def test_a_flipped_bit_in_a_ulog_accel_is_dropped_and_named(tmp_path):
+    from imucal.logs import read_log
+
+    src = FLIGHT / "sample_log_small.ulg"
+    at = _ulog_field_offsets(src, "sensor_combined", "accelerometer_m_s2[2]")
+    b = bytearray(src.read_bytes())
+    _flip_top_byte(b, at[9])
+    assert abs(struct.unpack_from("<f", b, at[9])[0]) > 1e19
+    (tmp_path / "flip.ulg").write_bytes(bytes(b))
+    clean, bad = read_log(src), read_log(tmp_path / "flip.ulg")
+    assert clean.n == 1298 and bad.n == 1297
+    assert np.array_equal(bad.accel, np.delete(clean.accel, 9, axis=0))
+    assert bad.dropped == clean.dropped + 1
+    assert any("sensor_combined: 1 sample(s) with values no IMU measures" in w and
+               "sample 10 of 1298" in w for w in bad.log_info["warnings"])
+
+
+def test_the_log_limits_are_far_beyond_any_imu_and_the_csv_check_is_the_same():
+    from imucal.io import load
+    from imucal.mpu6050 import G0
+
+    a = np.array([[0, 0, 9.8], [0, 0, 32 * G0], [0, 0, 400 * G0], [np.nan, 0, 0]])
+    g = np.zeros((4, 3))
+    g[1] = np.radians(4000)
+    m = load.impossible_log_samples(a, g, np.array([45.0, -40.0, 85.0, 250.0]))
+    assert m["accel"].tolist() == [False, False, True, True]
+    assert not m["gyro"].any() and m["temp"].tolist() == [False, False, False, True]
+    assert load.LOG_ACCEL_LIMIT_G >= 10 * 32 and load.LOG_GYRO_LIMIT_DPS >= 10 * 4000
+    assert load.beyond_limits(a, load.ACCEL_LIMIT_G * G0).tolist() == [False, False, True, True]
+
+
+# ------------------------------------------------------------------ time stamps
+def test_out_of_sequence_drops_the_isolated_stamp_and_keeps_real_gaps():
+    from imucal.logs.common import out_of_sequence
+
+    t = np.arange(20) * 0.02
+    cases = {
+        "repeated": (lambda x: x.__setitem__(10, x[9]), [10]),
+        "earlier": (lambda x: x.__setitem__(10, x[9] - 0.005), [10]),
+        "far back": (lambda x: x.__setitem__(10, x[10] - 60), [10]),
+        "ahead, back": (lambda x: x.__setitem__(10, x[10] + 3600), [10]),
+        "two ahead": (lambda x: x.__setitem__(slice(10, 12), x[10:12] + 3600), [10, 11]),
+        "last ahead": (lambda x: x.__setitem__(19, x[19] + 3600), [19]),
+        "first back": (lambda x: x.__setitem__(0, x[0] - 3600), [0]),
+        "real gap": (lambda x: x.__setitem__(slice(10, None), x[10:] + 3600), []),
+    }
+    for name, (edit, want) in cases.items():
+        x = t.copy()
+        edit(x)
+        bad = out_of_sequence(x)
+        assert np.flatnonzero(bad).tolist() == want, name
+        assert (np.diff(x[~bad]) > 0).all(), name
+
+
+@needs_data
+@pytest.mark.parametrize("case", ["equal", "earlier", "hour later", "minute earlier"])
+def test_bad_dataflash_time_stamps_are_dropped_and_named(tmp_path, case):
+    from imucal.logs import read_log
+
+    def edit(b, o, f):
+        at = o[10] + f["TimeUS"]  # sample 11
+        prev = struct.unpack_from("<Q", b, o[9] + f["TimeUS"])[0]
+        own = struct.unpack_from("<Q", b, at)[0]
+        new = {"equal": prev, "earlier": prev - 5000, "hour later": own + 3600 * 10**6,
+               "minute earlier": own - 60 * 10**6}[case]
+        struct.pack_into("<Q", b, at, new)
+
+    path, _, _ = _damaged_bin(tmp_path, "t.BIN", edit)
+    clean, bad = read_log(FLIGHT / "test.BIN"), read_log(path)
+    assert bad.n == clean.n - 1
+    assert bad.duration_s == pytest.approx(clean.duration_s)  # never inflated
+    assert np.array_equal(bad.t, np.delete(clean.t, 10))
+    assert bad.dropped == clean.dropped + 1
+    assert any("1 sample(s) with a time stamp out of sequence dropped" in w and
+               "sample 11 of 45" in w for w in bad.log_info["warnings"])
+    info = json.loads(run_cli("info", path, "--json").stdout)
+    assert info["samples"] == 44 and info["duration_s"] < 1.0
+
+
+# ------------------------------------------------------------------ placeholder temperature
+@needs_data
+def test_a_constant_zero_temperature_is_no_temperature(tmp_path):
+    from imucal.logs import SourceSelection, read_log
+
+    path = FLIGHT / "sample_logging_tagged_and_default_params.ulg"
+    for sel in (SourceSelection(), SourceSelection(topic="sensor_accel")):
+        data = read_log(path, sel)
+        assert data.temp is None and not data.log_info["source"]["temperature"]
+        assert any("exactly 0.0 °C on every sample" in n for n in data.log_info["notes"])
+    run_cli("export", path, "-o", tmp_path / "x.csv")
+    header = (tmp_path / "x.csv").read_text().splitlines()[0]
+    assert "temp" not in header
+    warm = read_log(FLIGHT / "sample_log_small.ulg")  # a real temperature stays
+    assert warm.temp is not None and 39 < warm.temp.mean() < 41
