@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -102,35 +102,47 @@ def accuracy(seeds: int) -> None:
               f"{np.mean(ncov):6.2f} {np.mean(kcov):6.2f} {brep:3d}/{len(kr):<2d} {berr}")
 
 
-def drift_1khz() -> None:
-    with tempfile.TemporaryDirectory() as tmp:
-        p = Path(tmp) / "still1k.mcap"
+WORK = Path(__file__).resolve().parent / "_work"
+
+
+def drift_1khz(repeat: int = 3) -> None:
+    """`imucal drift` of a 1 h 1 kHz still session end to end (start-up, load, analysis, JSON),
+    best of ``repeat`` warm runs (the first run fills numba's cache and is not counted), with
+    `imucal info` of the same file (start-up + open) beside it; the session is simulated once
+    into bench/_work and reused."""
+    WORK.mkdir(exist_ok=True)
+    p = WORK / "still_1h_1khz.mcap"
+    if not p.exists():
         subprocess.run([sys.executable, "-m", "imucal", "simulate", "static", "-o", str(p),
                         "--duration", "3600", "--rate", "1000", "--seed", "2"], check=True,
                        capture_output=True)
-        cmd = [sys.executable, "-m", "imucal", "drift", str(p), "--json"]
-        subprocess.run(cmd, check=True, capture_output=True)  # warm (numba cache)
-        times = []
-        for _ in range(2):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            times.append(time.perf_counter() - t0)
+    cmd = [sys.executable, "-m", "imucal", "drift", str(p), "--json"]
+    info = [sys.executable, "-m", "imucal", "info", str(p)]
+    subprocess.run(cmd, check=True, capture_output=True)  # warm (numba cache)
+    times, t_info = [], []
+    for _ in range(repeat):  # interleaved, so a change in the machine's load hits both
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "imucal", "info", str(p)], check=True,
-                       capture_output=True)
-        t_info = time.perf_counter() - t0
+        subprocess.run(cmd, check=True, capture_output=True)
+        times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        subprocess.run(info, check=True, capture_output=True)
+        t_info.append(time.perf_counter() - t0)
+    load = os.getloadavg()[0]
     print(f"\n`imucal drift` of 1 h at 1 kHz (3.6 M samples), end to end: best {min(times):.2f} s "
-          f"of {len(times)} (target ≤ 5 s: ratio {min(times) / 5.0:.2f}); `imucal info` of the "
-          f"same file (start-up + open) {t_info:.2f} s")
+          f"of {len(times)} ({', '.join(f'{x:.2f}' for x in times)}; target ≤ 5 s: ratio "
+          f"{min(times) / 5.0:.2f}); `imucal info` of the same file (start-up + open) best "
+          f"{min(t_info):.2f} s; load average {load:.1f} on {os.cpu_count()} CPUs")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--skip-drift", action="store_true")
+    ap.add_argument("--only-drift", action="store_true", help="just the 1 h 1 kHz drift run")
     a = ap.parse_args()
-    speed()
-    accuracy(a.seeds)
+    if not a.only_drift:
+        speed()
+        accuracy(a.seeds)
     if not a.skip_drift:
         drift_1khz()
 

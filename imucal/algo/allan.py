@@ -75,15 +75,61 @@ def _one(phase, m, c, out):
     out[c] = a
 
 
+@njit(cache=True, nogil=True)
+def _three_pair(phase, m1, m2, out1, out2):
+    """As :func:`_three` for columns 0 … 2 and two τ at once (m1 ≤ m2): six independent running
+    sums again (as :func:`_six`) from half the columns — three-column phases (one sensor at a
+    time) take half the memory of six-column ones at the same speed."""
+    n1 = phase.shape[0] - 2 * m1
+    n2 = phase.shape[0] - 2 * m2
+    p, q1, r1 = phase[:n1], phase[m1:m1 + n1], phase[2 * m1:2 * m1 + n1]
+    q2, r2 = phase[m2:m2 + n2], phase[2 * m2:2 * m2 + n2]
+    a0 = a1 = a2 = b0 = b1 = b2 = 0.0
+    for i in range(n2):
+        v0 = r1[i, 0] - 2.0 * q1[i, 0] + p[i, 0]
+        v1 = r1[i, 1] - 2.0 * q1[i, 1] + p[i, 1]
+        v2 = r1[i, 2] - 2.0 * q1[i, 2] + p[i, 2]
+        w0 = r2[i, 0] - 2.0 * q2[i, 0] + p[i, 0]
+        w1 = r2[i, 1] - 2.0 * q2[i, 1] + p[i, 1]
+        w2 = r2[i, 2] - 2.0 * q2[i, 2] + p[i, 2]
+        a0 += v0 * v0
+        a1 += v1 * v1
+        a2 += v2 * v2
+        b0 += w0 * w0
+        b1 += w1 * w1
+        b2 += w2 * w2
+    for i in range(n2, n1):  # the shorter τ's remaining terms, still in order of i
+        v0 = r1[i, 0] - 2.0 * q1[i, 0] + p[i, 0]
+        v1 = r1[i, 1] - 2.0 * q1[i, 1] + p[i, 1]
+        v2 = r1[i, 2] - 2.0 * q1[i, 2] + p[i, 2]
+        a0 += v0 * v0
+        a1 += v1 * v1
+        a2 += v2 * v2
+    out1[0], out1[1], out1[2] = a0, a1, a2
+    out2[0], out2[1], out2[2] = b0, b1, b2
+
+
 @njit(cache=True, parallel=True, nogil=True)
 def _sums(phase, ms):
     """Σ (x[i+2m] − 2x[i+m] + x[i])² for each m and column (phase N×d, C order); returns
     len(ms)×d. τ values in parallel; per τ one pass over the rows for six columns at a time
-    (then three, then one). Every column's sum is added in order of i, as
+    (then three, then one); three columns (one sensor) two τ per pass, the shortest with the
+    longest (even work per pass). Every column's sum is added in order of i, as
     :func:`_sums_reference` adds it: the results are the same to the last bit."""
     d = phase.shape[1]
     out = np.zeros((ms.shape[0], d))
-    for j in prange(ms.shape[0]):
+    t = ms.shape[0]
+    if d == 3:
+        for k in prange((t + 1) // 2):
+            j1, j2 = k, t - 1 - k
+            if j1 == j2:
+                _three(phase, ms[j1], 0, out[j1])
+            elif ms[j1] <= ms[j2]:
+                _three_pair(phase, ms[j1], ms[j2], out[j1], out[j2])
+            else:
+                _three_pair(phase, ms[j2], ms[j1], out[j2], out[j1])
+        return out
+    for j in prange(t):
         m = ms[j]
         row = out[j]
         c = 0

@@ -266,18 +266,12 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
     dlpf = data.config.dlpf_cfg if data.config else None
     if dlpf in mpu6050.DLPF_TABLE:
         tau_min = 1.0 / min(mpu6050.DLPF_TABLE[dlpf][0], mpu6050.DLPF_TABLE[dlpf][2])
-    # the Allan sums of all six axes in one pass over the data (accel columns 0–2, gyro 3–5)
-    seg_data = [(data.accel[s], data.gyro[s]) for s in segs if s.stop - s.start > 2]
     n_long = max(s.stop - s.start for s in segs)
     grid = allan.tau_grid(n_long, data.rate_hz, settings.tau_spacing, settings.per_decade)
-    if settings.tau_spacing == "log":
-        both = both_fit = allan.oadev(seg_data, data.rate_hz, grid)
-    else:  # the display grid and the fitting grid from one pass over the data
-        both, both_fit = allan.oadev_grids(
-            seg_data, data.rate_hz, [grid, allan.tau_grid(n_long, data.rate_hz, "log", 10)])
-    del seg_data
+    grids = [grid] if settings.tau_spacing == "log" else \
+        [grid, allan.tau_grid(n_long, data.rate_hz, "log", 10)]
     sensors = {}
-    for k, name in enumerate(SENSORS):
+    for name in SENSORS:
         x = data.accel if name == "accel" else data.gyro
         t_w, est, temp_w = _series(data, x, clip)
         if len(est) == 0:
@@ -287,8 +281,11 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
         tslope = tr2 = None
         if temp_w is not None and np.ptp(temp_w) > 0.5:
             tslope, tr2 = _linfit(temp_w, est)
-        cols = slice(3 * k, 3 * k + 3)
-        result, fit_res = both.columns(cols), both_fit.columns(cols)
+        # one sensor at a time: a three-column phase (half the memory of six columns, the
+        # kernel as fast: two τ per pass); the display and fitting grids from one pass
+        res = allan.oadev_grids([x[s] for s in segs if s.stop - s.start > 2], data.rate_hz,
+                                grids)
+        result, fit_res = res[0], res[-1]
         trust = (max(s.stop - s.start for s in segs) / data.rate_hz) / 10.0
         nfs = NoiseFitSettings(tau_min_s=tau_min, tau_trust_s=trust)
         fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], nfs)
