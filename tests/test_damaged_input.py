@@ -172,6 +172,33 @@ def test_csv_short_row_is_named_not_a_time_error(tmp_path):
         read_imu_csv(_csv(tmp_path, "empty.csv", "t,ax,ay,az,gx,gy,gz", rows))
 
 
+def test_csv_long_row_and_semicolons_are_named(tmp_path):
+    rows = _rows(400)
+    rows[300] += ",7"  # line 302
+    proc = run_cli("info", _csv(tmp_path, "long.csv", "t,ax,ay,az,gx,gy,gz", rows), check=False)
+    assert_one_line_error(proc, "long.csv: line 302 has 8 fields, expected 7", "fix or remove")
+    semi = [r.replace(",", ";") for r in _rows(100)]
+    proc = run_cli("info", _csv(tmp_path, "semi.csv", "t;ax;ay;az;gx;gy;gz", semi), check=False)
+    assert_one_line_error(proc, "semi.csv", "semicolons", "comma-separated")
+
+
+def test_sweep_names_its_grid_option_and_the_log_reference(tmp_path):
+    proc = run_cli("sweep", SAMPLES / "flight.mcap", "--method", "quaternion", "--taus", "0",
+                   check=False)
+    assert_one_line_error(proc, "--taus must be a finite time", "got 0")
+    proc = run_cli("sweep", FLIGHT / "sample_log_small.ulg", check=False)  # it warns first
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and "reference-free score" in last and "--reference log" in last
+
+
+def test_simulate_reports_the_recording_span_and_the_dropped_samples(tmp_path):
+    proc = run_cli("simulate", "static", "--duration", "5", "--gaps", "40", "-o",
+                   tmp_path / "g.mcap")
+    info = json.loads(run_cli("info", tmp_path / "g.mcap", "--json").stdout)
+    assert f"{info['samples']} samples ({info['dropped']} dropped), 5.0 s" in proc.stdout
+    assert info["dropped"] > 0 and info["duration_s"] == pytest.approx(5.0, abs=0.05)
+
+
 def test_csv_duplicate_column_in_any_case_is_refused(tmp_path):
     from imucal.errors import ImucalError
     from imucal.io.imu_csv import read_imu_csv

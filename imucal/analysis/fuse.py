@@ -40,6 +40,7 @@ from imucal.analysis.fuse_settings import (
     GyroFuse,
     QuaternionFuse,
     VqfFuse,
+    check_time_constant,
     gain_for_time_constant,
 )
 from imucal.errors import ImucalError
@@ -407,14 +408,19 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
                            for tc in np.geomspace(lo, hi, n)])
         refine = True if refine is None else refine
     values = np.asarray(values, float)
+    grid_option = {"compensation": "--time-constants", "quaternion": "--taus"}.get(method)
+    if grid_option is not None:  # named as the sweep's grid, not the single-run option
+        for v in values:
+            check_time_constant(float(v), grid_option)
     if q_true is None:
         if method != "complementary":
             raise ImucalError("without ground truth (--reference, or a simulated session) only "
                               "the complementary gain has a reference-free score")
         held, scored = held_out(quasi_static(data), data.rate_hz)
         if scored.sum() < data.rate_hz:
+            log = " (--reference log: the log's own attitude)" if data.log_info else ""
             raise ImucalError("too few quasi-static intervals after motion for the "
-                              "reference-free score; give --reference")
+                              f"reference-free score; give --reference{log}")
 
         def evaluate(v: float) -> float:
             return reference_free_score(data, v, held, scored)

@@ -46,7 +46,8 @@ def simulate_cmd(
         help="Gyro range, deg/s: 250, 500, 1000, 2000 (default 250, flight 500).")] = None,
     latitude: Annotated[float, typer.Option(
         help="Latitude, deg: sets local gravity and the Earth-rate the gyro senses.")] = 50.45,
-    gaps: Annotated[int, typer.Option(help="Dropouts to inject (1–50 samples each).")] = 0,
+    gaps: Annotated[int, typer.Option(help="Dropouts to inject (1–50 samples each, at random "
+                                      "places; overlapping ones merge).")] = 0,
     vibration_g: Annotated[float | None, typer.Option(
         help="drone, preflight: rotor vibration amplitude at full throttle, g (default: drawn "
         "within 0.5–3).", show_default=False)] = None,
@@ -99,8 +100,9 @@ def simulate_cmd(
                           progress=lambda k: progress.update(task, completed=k), ros_imu=ros_imu)
     cfg = sim.config
     console.print(
-        f"[green]wrote[/] {escape(str(output))}: {scenario_name}, {n} samples, "
-        f"{n / sim.true_rate:.1f} s at {cfg.rate_hz:g} Hz (±{cfg.accel_range_g} g, "
+        f"[green]wrote[/] {escape(str(output))}: {scenario_name}, {n} samples"
+        f"{f' ({sim.n_out - n} dropped)' if n < sim.n_out else ''}, "
+        f"{(sim.n_out - 1) / sim.true_rate:.1f} s at {cfg.rate_hz:g} Hz (±{cfg.accel_range_g} g, "
         f"±{cfg.gyro_range_dps} deg/s, DLPF {cfg.dlpf_cfg}), "
         f"{len(sim.pose_annotations())} pose annotation(s), ground truth included"
     )

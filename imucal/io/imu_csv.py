@@ -91,8 +91,15 @@ def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.Da
     except pd.errors.EmptyDataError:
         raise ImucalError(f"{path}: no header row; expected columns {', '.join(required)}") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        import re
+
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ImucalError(f"{path}: not a readable CSV ({first})") from None
+        long_row = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", first)
+        if long_row:  # pandas' tokenizer words it for its own developers
+            want, line, saw = long_row.groups()
+            raise ImucalError(f"{path.name}: line {line} has {saw} fields, expected {want} (one "
+                              "per header column); fix or remove that row") from None
+        raise ImucalError(f"{path.name}: not a readable CSV ({first})") from None
     header = _raw_rows(path, 0)
     names = [] if header is None else [f.strip().lower() for f in header[1]]
     for i, name in enumerate(names):
@@ -101,6 +108,10 @@ def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.Da
                               "are read in any case); remove or rename one of them")
     cols = {str(c).strip().lower(): c for c in df.columns}
     missing = [c for c in required if c not in cols]
+    if missing and len(df.columns) == 1 and ";" in str(df.columns[0]):
+        raise ImucalError(f"{path.name}: the columns are separated by semicolons; imucal reads "
+                          f"comma-separated CSV with decimal points (header "
+                          f"{','.join(required)}): export it that way")
     if missing:
         raise ImucalError(
             f"{path.name}: {what} CSV lacks column(s) {', '.join(missing)} "

@@ -422,7 +422,7 @@ class Simulation:
         for _ in range(self.settings.gaps):
             start = int(self.rng.integers(100, self.n_out - 60))
             keep[start : start + int(self.rng.integers(1, 51))] = False
-        return keep
+        return keep  # gaps that overlap (a short recording, many gaps) merge into longer ones
 
     # ---------------------------------------------------------------- annotations and truth
     def pose_annotations(self) -> list[Pose]:
