@@ -152,3 +152,29 @@ def test_simulate_and_demo_refuse_a_negative_seed(tmp_path):
     proc = run_cli("demo", "--seed", "-1", "-o", demo, check=False)
     assert_one_line_error(proc, "seed", "non-negative")
     assert not demo.exists()
+
+
+def test_a_reference_covering_part_of_the_session_is_warned(tmp_path, flight_session):
+    """The truth's first 10 %: fuse (and sweep, report) score it with a warning that names the
+    fraction; the whole truth gives none; one that covers nothing is refused."""
+    from conftest import assert_one_line_error
+
+    csv, ref = tmp_path / "f.csv", tmp_path / "ref.csv"
+    run_cli("export", flight_session, "-o", csv, "--reference", ref)
+    lines = ref.read_text().splitlines()
+    n = len(lines) - 1
+    part = tmp_path / "ref10.csv"
+    part.write_text("\n".join(lines[: 1 + n // 10]) + "\n")
+    proc = run_cli("fuse", csv, "--reference", part, "--json")
+    w = json.loads(proc.stdout)["warnings"]
+    assert len(w) == 1 and "covers 10.0 % of the session" in w[0], w
+    assert "covers 10.0 %" in proc.stderr
+    assert json.loads(run_cli("fuse", csv, "--reference", ref, "--json").stdout)["warnings"] == []
+    proc = run_cli("report", csv, "--reference", part, "-o", tmp_path / "r.html")
+    assert "covers 10.0 %" in proc.stderr
+    late = tmp_path / "late.csv"  # the times in ms: past the session's end
+    rows = [lines[0]] + [",".join([str(float(r.split(",")[0]) * 1000 + 1e5), *r.split(",")[1:]])
+                         for r in lines[1:]]
+    late.write_text("\n".join(rows) + "\n")
+    assert_one_line_error(run_cli("fuse", csv, "--reference", late, check=False),
+                          "no sample of the session", "seconds")

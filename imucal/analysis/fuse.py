@@ -186,6 +186,30 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
     return q
 
 
+REFERENCE_COVERAGE_WARN = 0.9
+"""A reference that knows the attitude at fewer than this fraction of the session's samples is
+scored with a warning: the RMSE is over the covered part only (a reference with marker
+dropouts, as optical truth has, stays above it)."""
+
+
+def reference_coverage_warning(data: ImuData, q_ref: np.ndarray, name: str) -> str | None:
+    """A warning naming the fraction of the session's samples the reference (N×4, NaN rows where
+    unknown) covers, when below :data:`REFERENCE_COVERAGE_WARN`; an ImucalError when it covers
+    none (nothing to score: a time base in other units, or another session's file)."""
+    ok = np.all(np.isfinite(q_ref), axis=1)
+    frac = float(ok.mean()) if len(ok) else 0.0
+    if frac >= REFERENCE_COVERAGE_WARN:
+        return None
+    if not ok.any():
+        raise ImucalError(f"{name}: no sample of the session lies within its times; its t must "
+                          "be seconds from the session's first sample (t = 0 … "
+                          f"{data.t[-1] if data.n else 0.0:.1f} s)")
+    idx = np.flatnonzero(ok)
+    return (f"{name} covers {100 * frac:.1f} % of the session (t = {data.t[idx[0]]:.1f} … "
+            f"{data.t[idx[-1]]:.1f} s of 0 … {data.t[-1]:.1f} s): the inclination RMSE is over "
+            "that part only")
+
+
 def attitude_on(data: ImuData, t_att: np.ndarray, q_att: np.ndarray, name: str) -> FuseResult:
     """An attitude computed elsewhere (an attitude CSV) on the data's samples (slerp); refused
     when its times do not cover the data's."""

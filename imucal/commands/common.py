@@ -187,11 +187,25 @@ def load_reference(data: ImuData, reference: Path | None):
             raise ImucalError(f"{data.name}: --reference log needs a flight log with its own "
                               "attitude estimate (PX4 vehicle_attitude, ArduPilot ATT/AHR2, a ROS "
                               "Imu orientation); this input has none")
+        _coverage(data, data.log_reference_q, f"{data.name}'s own attitude")
         return data.log_reference_q
     if reference is None:
         return reference_on(data)
     t_ref, q_ref = read_reference_csv(reference)
-    return reference_on(data, t_ref, q_ref)
+    q = reference_on(data, t_ref, q_ref)
+    _coverage(data, q, reference.name)
+    return q
+
+
+def _coverage(data: ImuData, q, name: str) -> None:
+    """A reference covering little of the session: warned (stderr, and the --json "warnings"
+    through the input's warnings); covering none: refused."""
+    from imucal.analysis.fuse import reference_coverage_warning
+
+    w = reference_coverage_warning(data, q, name)
+    if w:
+        warn(w)
+        data.load_warnings.append(w)
 
 
 CompressionOption = Annotated[Compression, typer.Option(help="Chunk compression of the session "
