@@ -61,9 +61,20 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
         data.notes.extend(found)
         data.load_warnings.extend(found)
         if session.samples == 0:
-            raise ImucalError(f"{path.name}: the session holds no samples")
+            raise ImucalError(no_samples_reason(session, path))
         return _enough(data, path), session
     return plausible_csv(_enough(read_imu_csv(path, units), path), path, units), None
+
+
+def no_samples_reason(session: Session, path: Path) -> str:
+    """Why a session yields no samples: the damage that took them when the reader found any
+    (the warning alone is not printed by a command that stops at this error)."""
+    if session.truncated:
+        from imucal.session.reader import truncation_reason
+
+        return (f"{path.name}: {truncation_reason(session)}: no sample could be recovered "
+                "(every chunk of samples is damaged or missing), so nothing can be analysed")
+    return f"{path.name}: the session holds no samples"
 
 
 MIN_SAMPLES = 2
