@@ -226,3 +226,31 @@ def test_a_constant_zero_temperature_is_no_temperature(tmp_path):
     assert "temp" not in header
     warm = read_log(FLIGHT / "sample_log_small.ulg")  # a real temperature stays
     assert warm.temp is not None and 39 < warm.temp.mean() < 41
+
+
+# ------------------------------------------------------------------ truncation
+@needs_data
+def test_a_cut_ulog_with_appended_data_is_reported_cut(tmp_path):
+    from pyulog import ULog
+
+    from imucal.logs import read_log
+    from imucal.logs.ulog import appended_offsets
+
+    src = FLIGHT / "sample_appended_multiple.ulg"
+    raw = src.read_bytes()
+    assert appended_offsets(raw[:64]) == ULog(str(src), parse_header_only=True)._appended_offsets
+    assert len(appended_offsets(raw[:64])) == 3
+    whole = read_log(src)
+    assert not any("cut short" in w for w in whole.log_info["warnings"])
+    for frac in (0.5, 0.7, 0.99):
+        cut = tmp_path / f"cut{int(frac * 100)}.ulg"
+        cut.write_bytes(raw[: int(len(raw) * frac)])
+        data = read_log(cut)
+        assert data.n <= whole.n and (data.n < whole.n or frac > 0.9)
+        assert any("cut short" in w for w in data.log_info["warnings"]), frac
+    proc = run_cli("info", tmp_path / "cut50.ulg", "--json")
+    out = json.loads(proc.stdout)
+    assert out["truncated"] and 0 < out["samples"] < 2373 and "cut short" in proc.stderr
+    at_offset = tmp_path / "at.ulg"  # cut exactly where the appended data should start
+    at_offset.write_bytes(raw[: appended_offsets(raw[:64])[0]])
+    assert any("cut short" in w for w in read_log(at_offset).log_info["warnings"])

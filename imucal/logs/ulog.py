@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -129,13 +130,33 @@ def _walk_end_bytes(data: bytes, start: int) -> int:
     return pos if pos >= n else n + 1
 
 
+def appended_offsets(head: bytes) -> list[int]:
+    """The appended-data offsets of a ULog's flag-bits message (the first after the 16-byte
+    header: compat[8], incompat[8] — bit 0 of incompat[0] "data appended" — offsets u64[3])."""
+    if len(head) < 16 + 3 + 40 or head[18] != ord("B") or not head[19 + 8] & 1:
+        return []
+    return [o for o in struct.unpack_from("<3Q", head, 19 + 16) if o]
+
+
 def cut_short(path: Path) -> bool:
-    """A ULog has no end marker: it was cut short when its last message is incomplete."""
-    if path.stat().st_size <= SMALL_LOG_BYTES:
+    """A ULog has no end marker: it was cut short when its last message is incomplete. A log
+    with appended data (a section written after the first, at the offsets its flag bits name)
+    was cut short when an offset lies at or beyond its end, or when the walk from the last
+    offset ends beyond it (the first section may end in a message its logger never finished:
+    the appended data starts at the offset regardless)."""
+    size = path.stat().st_size
+    if size <= 16:
+        return False
+    with open(path, "rb") as f:
+        offsets = appended_offsets(f.read(64))
+    if any(o >= size for o in offsets):
+        return True
+    start = max(offsets, default=16)
+    if size <= SMALL_LOG_BYTES:
         data = path.read_bytes()
-        return len(data) > 16 and _walk_end_bytes(data, 16) > len(data)
+        return _walk_end_bytes(data, start) > len(data)
     buf = np.fromfile(path, np.uint8)
-    return buf.size > 16 and message_walk_end(buf, 16) > buf.size
+    return message_walk_end(buf, start) > buf.size
 
 
 def _logged_topics(path: Path) -> list[str]:
@@ -166,7 +187,7 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
     if ulog.file_corruption:
         warns.append("the ULog is corrupt in places: pyulog skipped the damaged bytes and read "
                      "on (samples there are missing, counted as gaps)")
-    if not ulog.file_corruption and not ulog.has_data_appended and cut_short(path):
+    if not ulog.file_corruption and cut_short(path):
         warns.append("the file is cut short (the recording did not end cleanly): read up to "
                      "its last complete message")
     topics = sorted(ulog.message_formats)
