@@ -254,3 +254,17 @@ def test_a_cut_ulog_with_appended_data_is_reported_cut(tmp_path):
     at_offset = tmp_path / "at.ulg"  # cut exactly where the appended data should start
     at_offset.write_bytes(raw[: appended_offsets(raw[:64])[0]])
     assert any("cut short" in w for w in read_log(at_offset).log_info["warnings"])
+
+
+# ------------------------------------------------------------------ import's argument
+def test_import_help_names_what_it_takes():
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, COLUMNS="400")  # one line per help text: no wrapping inside words
+    text = subprocess.run([sys.executable, "-m", "imucal", "import", "--help"],
+                          capture_output=True, text=True, env=env, check=True).stdout
+    assert ".ulg" in text and ".bin" in text and "ROS 2 bag" in text
+    assert "contract CSV" not in text and "A session .mcap" not in text
+    assert "need no import" in text

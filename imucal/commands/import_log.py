@@ -10,7 +10,6 @@ import typer
 from imucal.commands.common import (
     CompressionOption,
     ImuInstance,
-    InputPath,
     JsonFlag,
     LogTopic,
     RosImuFlag,
@@ -21,9 +20,20 @@ from imucal.commands.common import (
 from imucal.errors import ImucalError
 from imucal.session.compression import Compression
 
+LogPath = Annotated[
+    Path,
+    typer.Argument(
+        help="The flight log to import: a PX4 .ulg, an ArduPilot .bin, or a ROS 2 bag (its "
+        "folder, or its .mcap / .db3) or ROS 1 .bag with sensor_msgs/Imu; --imu/--topic pick its "
+        "IMU source (`imucal info LOG` lists them). Sessions and CSVs need no import: every "
+        "command reads them directly.",
+        show_default=False,
+    ),
+]
+
 
 def import_cmd(
-    log: InputPath,
+    log: LogPath,
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.mcap).",
                                          show_default=False)],
     imu: ImuInstance = None,
