@@ -2,8 +2,8 @@
 (target: ≤ +5 % of one core), with no viewer and with a viewer subscribed to every channel.
 
 Each configuration is a simulated 1 kHz capture run as the user runs it (`python -m imucal
-capture --source sim --rate 1000 …`). Its CPU time (user + system, every thread of the process,
-from /proc/PID/task/*/stat) is read over a steady window: from ``--settle`` s after the view
+capture --source sim --rate 1000 …`). Its CPU time (every thread of the process: the scheduler's run
+time from /proc/PID/task/*/schedstat) is read over a steady window: from ``--settle`` s after the view
 started (or, with a viewer, after the viewer subscribed) for ``--window`` s, so start-up
 (imports, loading the compiled filter) and shut-down are not in it. The viewer is
 imucal.live.client.FoxgloveClient in a process of its own: its CPU is not counted (a real
@@ -33,7 +33,6 @@ from pathlib import Path
 
 import numpy as np
 
-TCK = os.sysconf("SC_CLK_TCK")
 MODES = ("off", "alone", "viewer")
 LABEL = {"off": "without --live", "alone": "--live, no viewer", "viewer": "--live, viewer on all"}
 
@@ -60,16 +59,18 @@ json.dump({"counters": got.tolist(), "si_counters": si.tolist(),
 
 
 def threads_cpu(pid: int) -> dict[tuple[int, str], float]:
-    """CPU seconds of each thread of ``pid`` so far."""
+    """CPU seconds of each thread of ``pid`` so far: the scheduler's exact run time
+    (schedstat), not the clock-tick samples of stat's utime/stime, which miss a thread that
+    wakes for a fraction of a tick between two ticks (as the view's thread does)."""
     out = {}
     for tid in os.listdir(f"/proc/{pid}/task"):
         try:
             st = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+            run_ns = int(Path(f"/proc/{pid}/task/{tid}/schedstat").read_text().split()[0])
         except (FileNotFoundError, ProcessLookupError):
             continue
         name = st[st.index("(") + 1:st.rindex(")")]
-        f = st[st.rindex(")") + 2:].split()
-        out[(int(tid), name)] = (int(f[11]) + int(f[12])) / TCK
+        out[(int(tid), name)] = run_ns * 1e-9
     return out
 
 
