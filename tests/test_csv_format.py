@@ -2,6 +2,7 @@
 (Python's correctly rounded ``%``), including NaN, ±inf, −0, ties and extreme magnitudes."""
 
 import numpy as np
+import pytest
 
 from imucal import mpu6050
 from imucal.io import csv_format as cf
@@ -41,7 +42,9 @@ def test_rows_equal_python_formatting(monkeypatch):
     assert len(slow) < 300  # only rows with NaN (written as nan) or far from 1 (1e-14, 1e30) leave the kernel
 
 
-def test_imu_csv_byte_identical_to_reference_writer(tmp_path):
+@pytest.mark.parametrize("plain_rows", [0, 10**9])  # the kernel's writer, and the plain one
+def test_imu_csv_byte_identical_to_reference_writer(tmp_path, monkeypatch, plain_rows):
+    monkeypatch.setattr(cf, "PLAIN_ROWS", plain_rows)
     v = awkward(4000, seed=2)
     temp = 25 + np.cumsum(np.full(4000, 1e-3))
     temp[::97] = np.nan
@@ -60,8 +63,11 @@ def test_imu_csv_byte_identical_to_reference_writer(tmp_path):
     assert (tmp_path / "f2.csv").read_bytes() == (tmp_path / "r2.csv").read_bytes()
 
 
-def test_report_table_byte_identical_to_pandas_writer(tmp_path):
+@pytest.mark.parametrize("plain_rows", [0, 10**9])
+def test_report_table_byte_identical_to_pandas_writer(tmp_path, monkeypatch, plain_rows):
     import pandas as pd
+
+    monkeypatch.setattr(cf, "PLAIN_ROWS", plain_rows)
 
     v = awkward(3000, seed=3)
     cols = {"t": v[:, 0], **{f"c{i}": v[:, i] for i in range(1, v.shape[1])}}
@@ -73,6 +79,7 @@ def test_report_table_byte_identical_to_pandas_writer(tmp_path):
 
 def test_blocks_and_empty(tmp_path, monkeypatch):
     monkeypatch.setattr(cf, "BLOCK_ROWS", 7)
+    monkeypatch.setattr(cf, "PLAIN_ROWS", 0)
     v = awkward(100, seed=4)
     cols = {"t": v[:, 0], "a": v[:, 1], "b": v[:, 2]}
     cf.write_columns(tmp_path / "a.csv", cols)

@@ -138,3 +138,17 @@ def test_values_typer_leaves_as_they_are_skip_pydantic_with_typers_results():
                               text=True, timeout=300, check=True)
         assert json.loads(proc.stdout)["samples"] > 0
         assert proc.stderr.strip().splitlines()[-1] == loads, args
+
+
+def test_short_attitude_csv_without_numba(tmp_path):
+    """fuse -o of a short log writes its CSV by the plain formatter (csv_format.PLAIN_ROWS):
+    no numba loaded; the bytes are the kernel's (tests/test_csv_format.py runs both)."""
+    code = ("import sys\nfrom imucal.cli import main\nsys.argv = ['imucal', *sys.argv[1:]]\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print('numba' in sys.modules, file=sys.stderr)")
+    out = tmp_path / "att.csv"
+    proc = subprocess.run([sys.executable, "-c", code, "fuse", str(FLIGHT), "-o", str(out)],
+                          capture_output=True, text=True, timeout=300, check=True)
+    assert proc.stderr.strip().splitlines()[-1] == "False"
+    assert out.read_text().splitlines()[0] == "t,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz"
+    assert len(out.read_text().splitlines()) == 6000

@@ -24,6 +24,10 @@ GENERAL9 = 0
 """Column kind: ``%.9g`` (values)."""
 FORMATS = {FIXED6: "%.6f", GENERAL9: "%.9g"}
 BLOCK_ROWS = 65536
+PLAIN_ROWS = 20_000
+"""A CSV of at most this many rows is written by :func:`format_rows_reference`: the same
+bytes, ≈ 0.1 s for 6 k rows of 8 columns where loading numba and the kernel from its cache takes
+1-2 s (``fuse -o`` of a short log; issue 19 item 3)."""
 _ROW_BYTES = 24  # per value: sign, 16 digits/point/exponent, comma — with room to spare
 
 _P10 = np.array([10.0 ** i for i in range(23)])
@@ -261,7 +265,10 @@ def write_blocks(path: str | Path, names: Sequence[str], n: int,
         for s in range(0, n, rows):
             m = min(rows, n - s)
             fill(s, s + m, block[:m])
-            f.write(format_rows(block[:m], kinds, blank, out))
+            if n <= PLAIN_ROWS:  # the same bytes (the kernel's contract) without numba
+                f.write(format_rows_reference(block[:m], kinds, blank))
+            else:
+                f.write(format_rows(block[:m], kinds, blank, out))
 
 
 _reference = format_rows_reference
