@@ -269,9 +269,13 @@ def test_log_attitude_reference_agrees_with_gravity(name):
     a = data.accel[ok] / np.linalg.norm(data.accel[ok], axis=1)[:, None]
     angle = np.degrees(np.arccos(np.clip(np.sum(up * a, axis=1), -1, 1)))
     # PX4 logs rest or hover: within a degree; the ArduPlane log flies (its EKF sees the
-    # manoeuvre's acceleration): within 5°. A sign error in the conversion would give ≥ 2×roll.
-    limit = 5.0 if name.endswith(".BIN") else 1.0
+    # manoeuvre's acceleration): within 1.5° once its AHRS_TRIM_X of 2.76° is taken out (2.8°
+    # with it left in, 5.5° with its sign wrong). A sign error in the conversion would give
+    # ≥ 2×roll.
+    limit = 1.5 if name.endswith(".BIN") else 1.0
     assert np.median(angle) < limit
+    if name.endswith(".BIN"):
+        assert any("AHRS_TRIM_X/Y (2.76°, -0.18°) taken out" in n for n in data.notes)
 
 
 @needs_data

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import sys
 import tempfile
@@ -22,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imucal.algo import quaternion as quat
 from imucal.errors import ImucalError
 from imucal.logs.common import (
     FRD_FRAME_NOTE,
@@ -46,8 +48,19 @@ PARAMETERS = ("INS_RAW_LOG_OPT", "INS_LOG_BAT_OPT", "INS_LOG_BAT_MASK", "INS_LOG
               "SCHED_LOOP_RATE", "AHRS_ORIENTATION", "AHRS_EKF_TYPE", "INS_ACCOFFS_X",
               "INS_ACCOFFS_Y", "INS_ACCOFFS_Z", "INS_GYROFFS_X", "INS_GYROFFS_Y", "INS_GYROFFS_Z",
               "INS_ACC_ID", "INS_GYR_ID", "INS_ACC2_ID", "INS_GYR2_ID", "INS_ACC3_ID",
-              "INS_GYR3_ID", "LOG_BITMASK", "FORMAT_VERSION")
+              "INS_GYR3_ID", "LOG_BITMASK", "FORMAT_VERSION", "AHRS_TRIM_X", "AHRS_TRIM_Y")
 
+
+
+def _untrimmed(q_vehicle: np.ndarray, trim_x_rad: float, trim_y_rad: float) -> np.ndarray:
+    """The autopilot board's attitude from the vehicle's that ATT / AHR2 log (sensor → ENU,
+    docs/conventions.md §2): ArduPilot's AHRS reports the board turned by its trim,
+    R_vehicle = R_board · R_trimᵀ with R_trim = from_euler(AHRS_TRIM_X, AHRS_TRIM_Y, 0), so
+    R_board = R_vehicle · R_trim (in the FRD body frame; in the sensor frame the trim's
+    roll and pitch, about x and y, change sign with y and z: M·R·M, M = diag(1, −1, −1))."""
+    t = quat.from_euler(np.array(trim_x_rad), np.array(trim_y_rad), np.array(0.0))
+    t_sensor = np.array([t[0], t[1], -t[2], -t[3]])  # M·R_trim·M as a quaternion
+    return quat.multiply(q_vehicle, np.broadcast_to(t_sensor, q_vehicle.shape))
 
 def looks_like_dataflash(path: Path) -> bool:
     """A DataFlash log starts with an FMT record (A3 95 80)."""
@@ -313,6 +326,7 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         if board:
             meta["messages"] = " | ".join(board[:4])
     parm = recs.get("PARM")
+    last: dict[str, float] = {}
     if parm is not None:
         names = [n.split(b"\0")[0].decode("latin-1") for n in parm["Name"]]
         last = dict(zip(names, parm["Value"].tolist(), strict=True))
@@ -342,6 +356,12 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
             q = euler_deg_to_q(ahr["Roll"], ahr["Pitch"], ahr["Yaw"])
         att_q = frd_ned_to_sensor_enu(q)
         att_topic = "AHR2"
+    trim = (last.get("AHRS_TRIM_X", 0.0), last.get("AHRS_TRIM_Y", 0.0))
+    if att_q is not None and any(trim):
+        att_q = _untrimmed(att_q, *trim)
+        notes.append(f"{att_topic}: AHRS_TRIM_X/Y ({math.degrees(trim[0]):.2f}°, "
+                     f"{math.degrees(trim[1]):.2f}°) taken out: the reference is the board's "
+                     "attitude, as the IMU sees it")
     return LogImu(t_s=t, accel=frd_to_sensor(a), gyro=frd_to_sensor(g), temp=temp, source=src,
                   sources=sources, format="ArduPilot DataFlash", frame=FRD_FRAME_NOTE,
                   time_base="ArduPilot TimeUS, µs since boot", attitude_t_s=att_t,
