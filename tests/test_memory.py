@@ -73,3 +73,18 @@ def test_variance_norm_in_blocks_equals_whole_arrays():
         x = rng.normal(size=(n, 3)) + 9.8
         for window in (11, 1001):
             assert np.array_equal(si.variance_norm(x, window), whole(x, window), equal_nan=True)
+
+
+@pytest.mark.parametrize("n", [65536, 65537, 200_003])
+def test_euler_conversions_in_blocks_equal_whole_arrays(n):
+    rng = np.random.default_rng(n)
+    r, p, y = rng.uniform(-3, 3, (3, n))
+    assert np.array_equal(quat.from_euler(r, p, y), quat._from_euler(r, p, y))
+    assert np.array_equal(quat.from_euler(r, p, np.broadcast_to(0.3, (n,))),
+                          quat._from_euler(r, p, np.full(n, 0.3)))
+    q = rng.normal(size=(n, 4))
+    for a, b in zip(quat.to_euler(q), quat._to_euler(q), strict=True):
+        assert np.array_equal(a, b)
+    q32 = q.astype(np.float32)
+    for a, b in zip(quat.to_euler(q32), quat._to_euler(q32), strict=True):
+        assert a.dtype == b.dtype and np.array_equal(a, b)

@@ -87,8 +87,27 @@ def to_rotvec(q: np.ndarray) -> np.ndarray:
     return k * v
 
 
+BLOCK = 1 << 16
+"""Rows per block of the conversions below on long arrays: every value is its own row's, so a
+block at a time is the whole-array result to the bit, with temporaries of a block instead of
+a recording (issue 19 item 5)."""
+
+
 def from_euler(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """ZYX Euler angles (rad) → q = Rz(yaw)·Ry(pitch)·Rx(roll)."""
+    r, p, y = np.broadcast_arrays(np.asarray(roll), np.asarray(pitch), np.asarray(yaw))
+    if r.ndim != 1 or len(r) <= BLOCK:
+        return _from_euler(r, p, y)
+    first = _from_euler(r[:BLOCK], p[:BLOCK], y[:BLOCK])
+    out = np.empty((len(r), 4), first.dtype)
+    out[:BLOCK] = first
+    for a in range(BLOCK, len(r), BLOCK):
+        b = min(a + BLOCK, len(r))
+        out[a:b] = _from_euler(r[a:b], p[a:b], y[a:b])
+    return out
+
+
+def _from_euler(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     cr, sr = np.cos(0.5 * np.asarray(roll)), np.sin(0.5 * np.asarray(roll))
     cp, sp = np.cos(0.5 * np.asarray(pitch)), np.sin(0.5 * np.asarray(pitch))
     cy, sy = np.cos(0.5 * np.asarray(yaw)), np.sin(0.5 * np.asarray(yaw))
@@ -105,6 +124,19 @@ def from_euler(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarr
 
 def to_euler(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """q → ZYX Euler angles (roll, pitch, yaw) in rad; pitch in [-π/2, π/2]."""
+    q = np.asarray(q)
+    if q.ndim != 2 or len(q) <= BLOCK:
+        return _to_euler(q)
+    first = _to_euler(q[:BLOCK])
+    out = np.empty((3, len(q)), first[0].dtype)
+    out[:, :BLOCK] = first
+    for a in range(BLOCK, len(q), BLOCK):
+        b = min(a + BLOCK, len(q))
+        out[:, a:b] = _to_euler(q[a:b])
+    return out[0], out[1], out[2]
+
+
+def _to_euler(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     w, x, y, z = np.moveaxis(normalize(q), -1, 0)
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
