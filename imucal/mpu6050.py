@@ -38,6 +38,8 @@ TEMP_SENSITIVITY = 340.0
 """LSB per °C of the temperature sensor."""
 TEMP_OFFSET_C = 36.53
 """°C at raw temperature 0."""
+OPERATING_TEMPERATURE_C = (-40.0, 85.0)
+"""The operating temperature range, °C (datasheet)."""
 
 WHO_AM_I_VALUE = 0x68
 DEFAULT_ADDRESS = 0x68

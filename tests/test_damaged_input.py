@@ -191,6 +191,15 @@ def test_sweep_names_its_grid_option_and_the_log_reference(tmp_path):
     assert proc.returncode == 2 and "reference-free score" in last and "--reference log" in last
 
 
+def test_refine_with_one_value_and_impossible_warm_up_temperatures_are_refused(tmp_path):
+    proc = run_cli("sweep", SAMPLES / "flight.mcap", "--gains", "0.9", "--refine", check=False)
+    assert_one_line_error(proc, "--refine needs at least two values")
+    proc = run_cli("simulate", "warm-up", "--temp-from", "-100", "-o", tmp_path / "w.mcap",
+                   check=False)
+    assert_one_line_error(proc, "-100 °C", "-40 … 85 °C", "--temp-from")
+    assert not (tmp_path / "w.mcap").exists()
+
+
 def test_simulate_reports_the_recording_span_and_the_dropped_samples(tmp_path):
     proc = run_cli("simulate", "static", "--duration", "5", "--gaps", "40", "-o",
                    tmp_path / "g.mcap")

@@ -468,16 +468,18 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
         order = np.argsort(tcs)
         i = int(np.nanargmin(scores[order]))
         finite = [j for j in order if math.isfinite(tcs[j]) and tcs[j] > 0]
-        if len(finite) >= 2:
-            k = finite.index(order[i]) if order[i] in finite else len(finite) - 1
-            lo_tc, hi_tc = tcs[finite[max(k - 1, 0)]], tcs[finite[min(k + 1, len(finite) - 1)]]
+        if len(finite) < 2:
+            raise ImucalError("--refine needs at least two values with a finite time constant "
+                              "to refine between; give more values or leave out --refine")
+        k = finite.index(order[i]) if order[i] in finite else len(finite) - 1
+        lo_tc, hi_tc = tcs[finite[max(k - 1, 0)]], tcs[finite[min(k + 1, len(finite) - 1)]]
 
-            def score_tc(tc: float) -> float:
-                v = _param_of_time_constant(method, tc, dt)
-                if v not in memo:
-                    memo[v] = evaluate(v)
-                return memo[v] if math.isfinite(memo[v]) else 1e9
-            _refine(score_tc, lo_tc, hi_tc)
+        def score_tc(tc: float) -> float:
+            v = _param_of_time_constant(method, tc, dt)
+            if v not in memo:
+                memo[v] = evaluate(v)
+            return memo[v] if math.isfinite(memo[v]) else 1e9
+        _refine(score_tc, lo_tc, hi_tc)
     vals = np.array(sorted(memo))
     score_arr = np.array([memo[v] for v in vals])
     i = int(np.nanargmin(score_arr))

@@ -38,8 +38,7 @@ EXPORT_MAX_ORDER = 3
 
 BIN_WIDTH_RANGE_C = (0.05, 5.0)
 """Accepted temperature bin widths, °C (ArduPilot learns in 0.5 °C steps)."""
-SENSOR_TEMPERATURE_RANGE_C = (-40.0, 85.0)
-"""The MPU-6050's operating temperature range, °C (its datasheet)."""
+SENSOR_TEMPERATURE_RANGE_C = mpu6050.OPERATING_TEMPERATURE_C
 MIN_SPAN_RANGE_C = (1.0, SENSOR_TEMPERATURE_RANGE_C[1] - SENSOR_TEMPERATURE_RANGE_C[0])
 """Accepted smallest spans, °C: up to the whole operating range."""
 

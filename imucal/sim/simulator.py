@@ -84,6 +84,13 @@ class WarmupSettings:
     """Noise realisation: another run of the same unit (same seed) gets fresh noise and bias
     random walk but the same errors and temperature dependence (a held-out warm-up)."""
 
+    def __post_init__(self) -> None:
+        lo, hi = mpu6050.OPERATING_TEMPERATURE_C
+        for name, value in (("start", self.start_c), ("end", self.end_c)):
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise ImucalError(f"warm-up {name} temperature {value:g} °C: the MPU-6050 "
+                                  f"operates within {lo:g} … {hi:g} °C (--temp-from, --temp-to)")
+
 
 DEFAULT_WARMUP = WarmupSettings()
 
