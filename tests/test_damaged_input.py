@@ -200,6 +200,12 @@ def test_refine_with_one_value_and_impossible_warm_up_temperatures_are_refused(t
     assert not (tmp_path / "w.mcap").exists()
 
 
+def test_calibrate_refuses_a_height_off_the_ground():
+    proc = run_cli("calibrate", SAMPLES / "multi_position.mcap", "--latitude", "50",
+                   "--height", "1e7", check=False)
+    assert_one_line_error(proc, "--height 1e+07 m", "metres")
+
+
 def test_simulate_reports_the_recording_span_and_the_dropped_samples(tmp_path):
     proc = run_cli("simulate", "static", "--duration", "5", "--gaps", "40", "-o",
                    tmp_path / "g.mcap")

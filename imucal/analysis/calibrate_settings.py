@@ -60,6 +60,12 @@ class CalibrationExport(str, Enum):
     I2CDEVLIB = "i2cdevlib"
 
 
+HEIGHT_RANGE_M = (-500.0, 9000.0)
+"""Heights above the ellipsoid accepted, m: where a sensor is calibrated on the ground (the
+Dead Sea shore to above the highest summits); the normal-gravity formula's height term is
+linear, right to ~1e-5 m/s² there."""
+
+
 def check_latitude(latitude_deg: float) -> None:
     """Refuse a latitude that is not a finite number of degrees within −90..90."""
     if not -90.0 <= latitude_deg <= 90.0:  # also refuses NaN
@@ -139,6 +145,10 @@ class CalibrationSettings:
                               "(9.78–9.84 m/s²); give it in m/s²")
         if self.latitude_deg is not None:
             check_latitude(self.latitude_deg)
+        lo, hi = HEIGHT_RANGE_M
+        if not lo <= self.height_m <= hi:  # also refuses NaN
+            raise ImucalError(f"--height {self.height_m:g} m: give the height above the "
+                              f"ellipsoid in metres, within {lo:g} … {hi:g}")
         if self.method == "six" and self.model not in ("auto", "6"):
             raise ImucalError(f"--model {self.model} is for --method multi: the six-position "
                               "closed form has its own model (give --method multi, or drop "
