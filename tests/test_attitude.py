@@ -281,7 +281,8 @@ def test_quaternion_filter_kernel_equals_reference():
                           (None, None, rng.normal(0, 0.01, (n, 3)))):
         fast = run_quaternion_filter(g, a, t, q0, s, b0, s0, fixed, temp=temp)
         ref = filter_reference(g, a, t, c, q0, np.zeros(3) if b0 is None else b0,
-                               initial_variance(s, s0), fixed, temperature_variance(temp, t, s))
+                               initial_variance(s, s0), fixed, temperature_variance(temp, t, s),
+                               aligned=s0 is not None)
         assert np.allclose(fast.q, ref.q, atol=1e-10)
         assert np.allclose(fast.bias, ref.bias, atol=1e-12)
         assert np.allclose(fast.bias_sigma, ref.bias_sigma, atol=1e-12)
@@ -558,3 +559,37 @@ def test_smoother_pass_weights():
     assert w[-1] < 1e-3 and abs(w[len(t) // 2] - 0.5) < 1e-4 and np.all(np.diff(w) <= 0)
     w = pass_weights(t, False, True, 3.0)
     assert w[0] > 1 - 1e-3 and abs(w[len(t) // 2] - 0.5) < 1e-4
+
+
+def test_smoother_bias_where_the_backward_pass_starts_in_motion(tmp_path):
+    """Flight seed 2 ends mid-manoeuvre, so the smoother's backward pass starts without an
+    alignment: it must not learn its low-pass's start as bias (it did: 18 mrad/s near the end).
+    Against the simulator's truth (a calibration 0.3 deg/s off, the bias drifting with the
+    warming sensor): the combined bias within 1.5 mrad/s after the first 10 s (it was 2.3 with
+    the backward pass's start learnt as bias), and the heading within 2.5° (it was 7.0; offline
+    VQF's is 1.4)."""
+    from scipy.ndimage import uniform_filter1d
+
+    from imucal.algo.attitude.offline_bias import still_start
+    from imucal.algo.attitude.smoother import _reverse
+    from imucal.io.calibration_file import Calibration, apply_calibration
+
+    p = tmp_path / "f2.mcap"
+    simulate(SimSettings(scenario="flight", seed=2)).write(p)
+    d0 = load_imu(p)
+    tp = d0.truth_params
+    off = np.radians(0.3) * np.ones(3)
+    m = np.array(tp["gyro_calibration"]["matrix"])
+    d = apply_calibration(d0, Calibration(
+        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
+        np.array(tp["gyro_bias"]) + off, m, 9.81))
+    temp = uniform_filter1d(d0.temp, int(5 * d0.rate_hz), mode="nearest")
+    truth = (np.array(tp["gyro_tempco"])[None] * (temp - tp["temp_ref_c"])[:, None] - off) @ m.T
+    gr, _ = _reverse(d.gyro, d.t)
+    assert still_start(gr, d.accel[::-1], d.rate_hz) is None  # the end is in motion
+    r = fuse(d, fuse_settings("smoother"))
+    err = np.abs(r.bias - truth)[d.t > d.t[0] + 10.0]
+    assert err.max() < 0.0015, err.max(axis=0)
+    e = quat.multiply(r.q, quat.conjugate(d.truth_q))
+    yaw = np.degrees(np.unwrap(quat.to_euler(e)[2]))
+    assert np.abs(yaw - yaw[0]).max() < 2.5

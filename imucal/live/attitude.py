@@ -91,7 +91,8 @@ class LiveAttitude:
             start = still_start(gyro, accel, self.rate_hz, self.align_s)
             b0, b0_sigma = (np.zeros(3), None) if start is None else start
             _init_state(gyro[0], start_accel(accel, t), self.coef, q0, np.asarray(b0, float),
-                        initial_variance(self.settings, b0_sigma), self.state)
+                        initial_variance(self.settings, b0_sigma), b0_sigma is not None,
+                        self.state)
             self.started = True
         n = len(t)
         if n == 0:

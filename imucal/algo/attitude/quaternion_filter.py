@@ -40,6 +40,10 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
      the one from before it (what it learnt meanwhile is kept only if no turn is confirmed);
      after the turn the motion updates wait ``turn_settle_s`` (the correction then is the
      drift the gyro accumulated over the turn coming back through the low-pass, not a rate).
+     So do they after a start without an alignment at rest (a recording, or the smoother's
+     backward pass, that starts in motion): the low-pass is forgetting a start taken from an
+     accelerometer that carries the motion, and learning that as bias gave the backward pass
+     up to 29 mrad/s of error near the flight's end.
 The attitude at sample k includes that sample's gyro and accelerometer readings.
 
 The compiled loop :func:`_run` (started by :func:`_init_state`, its whole state in one array)
@@ -123,7 +127,8 @@ class QuaternionFilterSettings:
     """After a turn that was left out, the motion updates of the bias wait this long (the
     low-pass, held through the turn, is still taking in where the gyro carried the attitude:
     its correction is the drift accumulated over the turn, not a rate), s; two of the default
-    tau_s, the low-pass's settling time."""
+    tau_s, the low-pass's settling time. The same wait follows a start without an alignment
+    at rest (no ``b0_sigma``)."""
     gravity_mps2: float = G0
 
 
@@ -257,10 +262,13 @@ STATE_SIZE = 139
 
 
 @njit(cache=True, nogil=True)
-def _init_state(gyr0, acc0, coef, q0, b0, p0, state):
+def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
     """The filter's start, into ``state`` (STATE_SIZE): q_g = 1, q_c = q0, P = diag(p0), the
     low-passes steady at the first sample (accelerometer, R of q0, R·b0), the detectors at the
-    first sample, gravity as configured, no sample before."""
+    first sample, gravity as configured, no sample before. ``aligned``: the start is an
+    alignment at rest; if not (q0 and acc0 from an accelerometer that carries the motion), the
+    motion updates of the bias wait turn_settle_s, as after a turn (the low-pass is still
+    forgetting its start: its correction is that, not a rate)."""
     state[:] = 0.0
     state[_QG] = 1.0
     for i in range(4):
@@ -301,7 +309,7 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, state):
     for i in range(3):
         state[_SNB + i] = b0[i]
         state[_SNP + 4 * i] = p0[i]
-    state[_SETTLE_T] = np.inf
+    state[_SETTLE_T] = np.inf if aligned else 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -582,7 +590,8 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
 def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: QuaternionCoefficients,
                      q0: np.ndarray, b0: np.ndarray, p0: np.ndarray,
                      fixed_bias: np.ndarray | None = None,
-                     p_extra: np.ndarray | None = None) -> QuaternionFilterResult:
+                     p_extra: np.ndarray | None = None,
+                     aligned: bool = True) -> QuaternionFilterResult:
     """The plain Python version of :func:`_run` over a whole recording (same steps, numpy
     quaternion helpers and matrices; slow — for the test that keeps the two equal), started
     as run_quaternion_filter starts it (the low-pass and detectors at :func:`start_accel`)."""
@@ -613,7 +622,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     y = x0.copy()
     snap = (s1.copy(), s2.copy(), y.copy())
     snap_bias = (b.copy(), P.copy())
-    settle_time = math.inf
+    settle_time = math.inf if aligned else 0.0
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
                                  np.zeros(n, bool), np.zeros(n, bool))
     for k in range(n):
@@ -781,7 +790,8 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
                           bias: np.ndarray | None = None,
                           temp: np.ndarray | None = None) -> QuaternionFilterResult:
     """Attitude, bias and its σ, rest flags. ``q0``: start attitude; ``b0`` and ``b0_sigma``
-    (rad/s): the initial bias and its 1σ (default: zero and the settings' prior σ); ``bias``
+    (rad/s): the initial bias and its 1σ (default: zero and the settings' prior σ, a start
+    in motion: the motion updates then wait turn_settle_s); ``bias``
     (N×3): a known bias trajectory to use instead of estimating it; ``temp`` (N, °C): the
     sensor's temperature, whose changes open the bias estimate (:func:`temperature_variance`)."""
     n = len(t)
@@ -796,7 +806,7 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     state = np.empty(STATE_SIZE)
     _init_state(gyro[0], start_accel(accel, t), coef, np.asarray(q0, float),
                 np.zeros(3) if b0 is None else np.asarray(b0, float),
-                initial_variance(settings, b0_sigma), state)
+                initial_variance(settings, b0_sigma), b0_sigma is not None, state)
     _run(gyro, accel, t, temperature_variance(temp, t, settings),
          np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
          bias is not None, coef, t[1] - t[0] if n > 1 else 0.0, state,

@@ -16,7 +16,9 @@ recording, :func:`blend_weight`):
 The offline bias trajectory is a two-filter smoother of the quaternion filter's Kalman bias
 estimate: the filter run forward, and backward in time (each starting from an alignment when
 its end of the recording is still), their estimates combined with inverse-variance weights, so
-the bias at every sample uses the whole recording and has a σ.
+the bias at every sample uses the whole recording and has a σ. A pass that starts in motion
+(no alignment: from the prior, zero ± σ_init) learns nothing until its low-pass has settled
+(QuaternionFilterSettings.turn_settle_s).
 
 Coordinated turns (as the quaternion filter detects them, forward or backward) are left out of
 both estimates' accelerometer.
@@ -180,7 +182,10 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     S_v + S_n = S_x (measured, Welch) its minimum is
         w = ∫Ω²(S_x − (1+Ω⁴)S_v)/(1+Ω⁴)² / ∫Ω⁴S_x/(1+Ω⁴)²,
     clipped to [0, 1]. S_v is modelled as the rotation's angle spectrum times the gyro's scale
-    uncertainty σ_k²: S_ω/ω² · σ_k² (a sensor that turns a lot drifts in frame I by its scale
+    uncertainty σ_k²: S_ω/ω² · σ_k², ω the rate in frame I about its horizontal axes (a scale
+    error of the rotation about the vertical turns frame I about the vertical, which tilts
+    nothing: counting a flight's yaw turns as drift made the weight depend on whatever tilt
+    drift a wrong bias added) (a sensor that turns a lot drifts in frame I by its scale
     error; one that translates little gains from the forward-backward estimate's steeper
     rejection of linear acceleration near ω_c, one that turns loses by its slower rejection
     of the drift below it)."""
@@ -202,7 +207,9 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     x = np.stack([u @ e1, u @ e2], axis=1)
     seg = min(n, int(60.0 * rate_hz))
     f, px = signal.welch(x, fs=rate_hz, nperseg=seg, axis=0)
-    _, pg = signal.welch(gyro - bias, fs=rate_hz, nperseg=seg, axis=0)
+    w_i = kernels.rotate(q_i, gyro - bias)  # the rate in frame I; about its vertical m
+    w_h = w_i - (w_i @ m)[:, None] * m       # it turns frame I about the vertical: no tilt
+    _, pg = signal.welch(w_h, fs=rate_hz, nperseg=seg, axis=0)
     w = 2.0 * math.pi * f[1:]
     sx = px[1:].sum(axis=1)
     sv = gyro_scale_sigma ** 2 * pg[1:].sum(axis=1) / w ** 2
