@@ -178,3 +178,34 @@ def test_a_reference_covering_part_of_the_session_is_warned(tmp_path, flight_ses
     late.write_text("\n".join(rows) + "\n")
     assert_one_line_error(run_cli("fuse", csv, "--reference", late, check=False),
                           "no sample of the session", "seconds")
+
+
+def _gyro_bias_z(tmp_path, seed: int):
+    """The multi-position gyro bias against the simulator's truth at the calibration's
+    reference temperature (the drawn bias + tempco × (T_ref − temp_ref_c), the bias at the
+    capture's start, before its random walk), in units of the reported 1σ."""
+    from imucal.analysis.calibrate import CalibrationSettings, calibrate
+
+    p = tmp_path / f"mp{seed}.mcap"
+    simulate(SimSettings(scenario="multi-position", seed=seed, poses=26,
+                         samples_per_pose=400)).write(p)
+    d = load_imu(p)
+    r = calibrate(d, CalibrationSettings(latitude_deg=50.45, height_m=180.0))
+    tp = d.truth_params
+    truth = np.array(tp["gyro_bias"]) + np.array(tp["gyro_tempco"]) * (
+        r.reference_temperature_c - tp["temp_ref_c"])
+    return (r.gyro_bias - truth) / r.gyro_bias_sigma, r.gyro_bias_sigma
+
+
+def test_gyro_bias_sigma_covers_its_error_over_seeds(tmp_path):
+    """The tester's seeds 11–13 and three more (26 poses × 400 samples, random walk and
+    warm-up as simulated by default): the 1σ was white noise only (≈ 0.009 mrad/s) against
+    errors of 0.08–0.38 mrad/s (|z| up to 48, the bias' random walk over the 3.5 min capture);
+    now it includes the wander seen between the poses and the horizontal Earth rate left in
+    without --heading, and covers like a 1σ: none beyond 4σ, most within 1σ, and it is not
+    inflated past use (below 0.5 mrad/s = 0.03 deg/s)."""
+    zs, sig = zip(*[_gyro_bias_z(tmp_path, s) for s in (11, 12, 13, 20, 21, 22)], strict=True)
+    z = np.concatenate(zs)
+    inside = float(np.mean(np.abs(z) < 1.0))
+    assert np.abs(z).max() < 4.0 and 0.45 < inside < 0.95, (inside, np.round(z, 1))
+    assert np.max(sig) < 5e-4 and np.min(sig) > 2e-5, sig

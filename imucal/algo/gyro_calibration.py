@@ -54,9 +54,26 @@ class GyroBias:
 
 def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
               latitude_deg: float | None, heading_deg: float | None = None,
-              clip: ClipSettings = DEFAULT_CLIP) -> GyroBias:
+              clip: ClipSettings = DEFAULT_CLIP, dtemp: np.ndarray | None = None,
+              t_mid: np.ndarray | None = None) -> GyroBias:
     """Bias (rad/s) from still intervals: each interval's clipped mean minus the Earth rate it
-    sees (when the latitude is known), combined weighted by length."""
+    sees (when the latitude is known), combined weighted by length. ``dtemp``: each interval's
+    mean temperature minus their weighted mean (°C), where the bias then holds; ``t_mid``: each
+    interval's centre time, s.
+
+    Its 1σ holds what the estimate depends on, not the white noise alone: (1) the white noise
+    of the combined means; (2) the Earth rate left in — without ``heading_deg`` the horizontal
+    part Ω·cos B (≈ 0.046 mrad/s at 50°), without ``latitude_deg`` all of Ω — a systematic of
+    one unknown heading, per axis Ω_left²·mean_i(1 − u_ij²)/2 (u_i the pose's up; Ω²/3
+    without the latitude); (3) the bias' wander during the capture (the MPU-6050's gyro bias
+    random-walks by ≈ 0.1–0.4 mrad/s over a few minutes): from the increments of consecutive
+    pose means (their white noise and Earth-rate parts taken out) a random-walk rate q², and
+    the variance q²·T/3 by which the mean over a capture of span T differs from the bias at its
+    start or end. A temperature coefficient's steps are not taken out: while the sensor warms
+    steadily they cannot be told from a drift (both grow with time), and a drift mistaken for
+    temperature would leave σ far too small; spread over many steps they add little. Without
+    ``t_mid`` (or with fewer than 4 poses): twice the pose means' scatter beyond (1) and (2)
+    (a random walk's values scatter about their mean by q²T/6)."""
     means, sigmas, weights = [], [], []
     for k, g in enumerate(gyro_intervals):
         m, s = clipped_mean(g, clip)
@@ -69,9 +86,41 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
     w /= w.sum()
     pose_means = np.array(means)
     bias = w @ pose_means
-    sigma = np.sqrt((w[:, None] ** 2 * np.array(sigmas) ** 2).sum(axis=0))
+    sig_i = np.array(sigmas)
+    white2 = (w[:, None] ** 2 * sig_i ** 2).sum(axis=0)
+    earth_i = earth_rate_left_per_pose(ups, latitude_deg, heading_deg, len(w))
+    earth2 = w @ earth_i
+    wander2 = np.zeros(3)
+    if t_mid is not None and len(w) >= 4:
+        o = np.argsort(np.asarray(t_mid, float))
+        tt = np.asarray(t_mid, float)[o]
+        dm = np.diff(pose_means[o], axis=0)
+        expected = sig_i[o][1:] ** 2 + sig_i[o][:-1] ** 2 + earth_i[o][1:] + earth_i[o][:-1]
+        span = float(tt[-1] - tt[0])
+        if span > 0:
+            q2 = np.maximum(0.0, (dm ** 2 - expected).sum(axis=0)) / span
+            wander2 = q2 * span / 3.0
+    elif len(w) >= 3:
+        s2 = (w[:, None] * (pose_means - bias) ** 2).sum(axis=0) / (1.0 - (w ** 2).sum())
+        wander2 = 2.0 * np.maximum(0.0, s2 - w @ sig_i ** 2 - earth2)
+    sigma = np.sqrt(white2 + earth2 + wander2)
     mode = "none" if latitude_deg is None else ("full" if heading_deg is not None else "vertical")
     return GyroBias(bias, sigma, pose_means, mode)
+
+
+def earth_rate_left_per_pose(ups: list[np.ndarray] | None, latitude_deg: float | None,
+                             heading_deg: float | None, n: int) -> np.ndarray:
+    """n×3: per pose and axis the variance (rad²/s²) of the Earth rate its gyro mean still
+    holds: none with the heading (all removed); the horizontal Ω·cos B of an unknown heading
+    without it (the rate lies in the pose's horizontal plane: (1 − u_j²)/2 of its square);
+    Ω²/3 per axis without the latitude (nothing removed, orientation unknown)."""
+    if latitude_deg is None or ups is None:
+        return np.full((n, 3), EARTH_RATE ** 2 / 3.0)
+    if heading_deg is not None:
+        return np.zeros((n, 3))
+    u = np.array([np.asarray(x, float) / np.linalg.norm(x) for x in ups])
+    h = EARTH_RATE * math.cos(math.radians(latitude_deg))
+    return h ** 2 * (1.0 - u ** 2) / 2.0
 
 
 @dataclass

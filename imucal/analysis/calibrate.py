@@ -303,8 +303,15 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float) -> 
 
 def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
                settings: CalibrationSettings, warnings: list[str]):
+    dtemp = None
+    if data.temp is not None:
+        tm = np.array([float(np.mean(data.temp[iv.start:iv.stop])) for iv in ivs])
+        if np.all(np.isfinite(tm)) and np.ptp(tm) > 0.05:  # above the sensor's 1/340 °C steps
+            w = np.array([iv.stop - iv.start for iv in ivs], float)
+            dtemp = tm - w @ tm / w.sum()
     gb = gyro_bias([data.gyro[iv.start:iv.stop] for iv in ivs], ups, settings.latitude_deg,
-                   settings.heading_deg, settings.clip)
+                   settings.heading_deg, settings.clip, dtemp,
+                   np.array([0.5 * (data.t[iv.start] + data.t[iv.stop - 1]) for iv in ivs]))
     if settings.heading_deg is not None and len(ivs) > 1:
         warnings.append("--heading applies the horizontal Earth rate to every pose: right only "
                         "if no pose was turned about the vertical")
