@@ -268,3 +268,37 @@ def test_import_help_names_what_it_takes():
     assert ".ulg" in text and ".bin" in text and "ROS 2 bag" in text
     assert "contract CSV" not in text and "A session .mcap" not in text
     assert "need no import" in text
+
+
+# ------------------------------------------------------------------ import keeps the timing
+@needs_data
+@pytest.mark.parametrize("name", ["sample_appended_multiple.ulg", "test.BIN",
+                                  "sample_log_small.ulg",
+                                  "sample_logging_tagged_and_default_params.ulg"])
+def test_import_keeps_the_logs_timing(tmp_path, name):
+    from imucal.io.load import load_imu
+    from imucal.logs import read_log
+    from imucal.logs.common import gap_counter
+    from imucal.logs.import_session import import_log
+    from imucal.session.reader import read_session
+
+    log = read_log(FLIGHT / name)
+    out = tmp_path / "s.mcap"
+    import_log(log, out)
+    sess = load_imu(out)
+    assert sess.n == log.n and sess.dropped == log.dropped
+    assert np.array_equal(sess.gaps, log.gaps)
+    period = 1.0 / log.rate_hz
+    assert abs(sess.duration_s - log.duration_s) < period
+    assert sess.rate_hz == pytest.approx(log.rate_hz, rel=1e-9)
+    s = read_session(out)  # the stored clock is the log's own, to the µs
+    assert np.abs((s.device_time_us - s.device_time_us[0]) * 1e-6 - log.t).max() <= 0.5e-6
+    assert np.array_equal(s.counter, gap_counter(log.n, log.gaps))
+    if name == "sample_appended_multiple.ulg":  # steps of 4.0 and 4.7-4.9 ms: no grid fits
+        assert log.n == 2373 and log.dropped == 4 and len(log.gaps) == 2
+        assert np.abs(sess.t - log.t).max() < 1e-6  # the session keeps the log's stamps
+        assert log.rate_hz == pytest.approx((log.n + log.dropped - 1) / log.duration_s,
+                                            rel=2e-3)  # the clock's, not the 250 Hz median
+    if name == "test.BIN":  # 50 Hz with ms jitter: the session's times are the fitted grid
+        assert log.rate_hz == pytest.approx(50.2, abs=0.05)
+        assert np.abs(sess.t - log.t).max() < 0.25 * period

@@ -134,9 +134,26 @@ def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[
     return max(pick, key=lambda s: (round(s.rate_hz, 1), s.samples))
 
 
+def gap_counter(n: int, gaps: np.ndarray) -> np.ndarray:
+    """Sample numbers (int64) with the gaps' missing samples skipped: what a device counter
+    would have read (the counter an import stores, imucal/logs/import_session.py)."""
+    c = np.arange(n, dtype=np.int64)
+    if len(gaps):
+        step = np.zeros(n, np.int64)
+        step[gaps[:, 0]] = gaps[:, 1]
+        c += np.cumsum(step)
+    return c
+
+
 def rate_and_gaps(t_s: np.ndarray) -> tuple[float, np.ndarray]:
-    """Median rate (Hz) and the gaps, G×2 (index i, samples missing between i−1 and i): steps
-    longer than GAP_FACTOR median periods."""
+    """Rate (Hz) and the gaps, G×2 (index i, samples missing between i−1 and i): steps longer
+    than GAP_FACTOR median periods are gaps of round(step / median) − 1 (at least 1) samples.
+    The rate is that of the sample clock: 1 / the least-squares slope of the times against
+    :func:`gap_counter` (imucal.algo.timebase.fit_timebase), the same figure a session imported
+    from the log reports, rather than 1 / the median step (which a log whose steps jitter about
+    the nominal period, e.g. PX4 at 4.0 and 4.8 ms, overstates)."""
+    from imucal.algo.timebase import fit_timebase
+
     if t_s.size < 2:
         return 0.0, np.zeros((0, 2), np.int64)
     dt = np.diff(t_s)
@@ -145,7 +162,9 @@ def rate_and_gaps(t_s: np.ndarray) -> tuple[float, np.ndarray]:
         return 0.0, np.zeros((0, 2), np.int64)
     idx = np.flatnonzero(dt > GAP_FACTOR * period)
     missing = np.maximum(np.rint(dt[idx] / period).astype(np.int64) - 1, 1)
-    return 1.0 / period, np.stack([idx + 1, missing], axis=-1).astype(np.int64)
+    gaps = np.stack([idx + 1, missing], axis=-1).astype(np.int64)
+    slope = fit_timebase(gap_counter(t_s.size, gaps), np.asarray(t_s, float) * 1e6).period_s
+    return 1.0 / (slope if np.isfinite(slope) and slope > 0 else period), gaps
 
 
 def describe_stream(t_s: np.ndarray) -> tuple[float, float, int]:

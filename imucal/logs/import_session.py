@@ -2,9 +2,10 @@
 
 A session stores int16 counts at MPU-6050 full-scale ranges (docs/session-format.md), so the SI
 samples are quantised at the finest ranges that hold them; the largest rounding error is
-reported and recorded. The device counter numbers the sample instants on the log's median
-period (a gap in the log is a jump in the counter), ``device_time_us`` is the log's own time
-stamp, and the MCAP log time is that same instant in ns (on the log's time base: since boot for
+reported and recorded. The device counter numbers the samples, jumping over each of the log's
+gaps by the samples the reader counts missing (so the session has the same samples, gaps and
+dropped count, and the same clock-fit rate), ``device_time_us`` is the log's own time stamp,
+and the MCAP log time is that same instant in ns (on the log's time base: since boot for
 PX4/ArduPilot, the Unix epoch for ROS bags).
 """
 
@@ -45,12 +46,13 @@ def finest_range(peak: float, ranges: tuple[int, ...], scale) -> int:
     return max(ranges)
 
 
-def counter_from_times(t: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Sample numbers on the median period: rounded, strictly increasing (uint32)."""
-    c = np.rint(t * rate_hz).astype(np.int64)
-    k = np.arange(c.size)
-    c = np.maximum.accumulate(c - k) + k  # a repeated number moves on by one
-    return (c - c[0]).astype(np.uint32)
+def counter_from_gaps(n: int, gaps: np.ndarray) -> np.ndarray:
+    """The device counter of an import: one per sample, jumping over each gap's missing
+    samples exactly as the log reader counted them (uint32), so that the session's gaps,
+    dropped samples and clock-fit rate are those of the log read directly."""
+    from imucal.logs.common import gap_counter
+
+    return gap_counter(n, np.asarray(gaps, np.int64).reshape(-1, 2)).astype(np.uint32)
 
 
 def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = "lz4",
@@ -76,7 +78,7 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = 
     err_a = float(np.abs(raw[:, 0:3] * sa - data.accel).max())
     err_g = float(np.abs(raw[:, 4:7] * sg - data.gyro).max())
     info = data.log_info
-    counter = counter_from_times(data.t, data.rate_hz)
+    counter = counter_from_gaps(data.n, data.gaps)
     log_ns = (np.int64(info["t0_log_ns"]) + np.rint(data.t * 1e9).astype(np.int64)).astype(
         np.uint64)
     dev_us = log_ns // np.uint64(1000)
