@@ -2,9 +2,9 @@
 or a replay through a bounded queue.
 
 The capture loop only hands each chunk to :meth:`LiveView.offer`, which puts references into
-a queue bounded in samples and returns at once (no copy, no wake-up of another thread); a
-thread of its own wakes on a fixed tick (``LiveSettings.batch_s`` while a viewer is subscribed,
-every 50 ms while nobody is), takes everything waiting as one block, encodes the block's
+a queue bounded in samples and returns at once (no copy; it wakes the view's thread only once
+``LiveSettings.batch_s`` has passed since the last block while a viewer is subscribed, 50 ms
+while nobody is); that thread takes everything waiting as one block, encodes the block's
 messages in one numpy pass, runs the live attitude filter on the block and talks to the server.
 What a live view costs is mostly per wake-up (the thread's and the SDK's sending threads'), not
 per message: bench/bench_live.py measures it. When that thread falls behind (a starved CPU),
@@ -42,7 +42,10 @@ class LiveReport:
 
 
 IDLE_TICK_S = 0.05
-"""The view's tick while nobody is subscribed (only the filter runs)."""
+"""The view's shortest interval between blocks while nobody is subscribed (only the filter
+runs)."""
+STATUS_WAKE_S = 0.25
+"""The view wakes at least this often even when no sample comes (the status goes on)."""
 
 
 @dataclass
@@ -176,6 +179,9 @@ class LiveView:
         self._next = {"tf": 0.0, "state": 0.0, "status": 0.0, "board": 0.0}
         self.error: str | None = None
         self._closing = threading.Event()
+        self._wake = threading.Event()
+        self._last_run = 0.0
+        self._period = IDLE_TICK_S
         self._thread = threading.Thread(target=self._work, name="imucal-live", daemon=True)
         self._thread.start()
 
@@ -200,6 +206,10 @@ class LiveView:
             self._stats = stats
             self.queue.put(_Item(chunk.raw, chunk.counter, chunk.device_time_us,
                                  time.time_ns() if time_ns is None else time_ns, truth_q))
+            now = time.monotonic()
+            if now - self._last_run >= self._period:
+                self._last_run = now
+                self._wake.set()
         except Exception:  # noqa: BLE001 - the view must never break a recording
             self.queue.count_dropped(len(getattr(chunk, "counter", ())))
 
@@ -226,6 +236,7 @@ class LiveView:
         one loses what it had not read)."""
         self.queue.close()
         self._closing.set()
+        self._wake.set()
         self._thread.join(timeout=timeout_s)
         if self._thread.is_alive():  # the view's thread is stuck: leave it (a daemon)
             self.error = self.error or f"the view's thread did not finish within {timeout_s} s"
@@ -246,20 +257,18 @@ class LiveView:
 
     # ------------------------------------------------------------------ the view's thread
     def _work(self) -> None:
-        """On every tick, publish everything waiting as one block: every ``batch_s`` while a
-        viewer is subscribed, every IDLE_TICK_S while nobody is (then only the filter runs).
-        Returns once closed and drained."""
-        due = time.monotonic()
+        """Publish everything waiting as one block, at most every ``batch_s`` while a viewer
+        is subscribed and every IDLE_TICK_S while nobody is (then only the filter runs). The
+        capture's offer wakes this thread once that time has passed, so that it runs while the
+        capture loop goes back to wait for its source: a thread waking on a clock of its own
+        would often find the capture loop holding the GIL, and the two would force each other
+        off it (measured: more CPU in both). Without offers (a silent source), every
+        STATUS_WAKE_S. Returns once closed and drained."""
         while True:
-            watched = self.watched()
-            if watched:
-                self.subscribed.set()
-            period = self.settings.batch_s if watched else IDLE_TICK_S
-            due += period
-            now = time.monotonic()
-            if due < now:  # behind (a starved CPU): start the grid afresh, no burst
-                due = now + period
-            closing = self._closing.wait(due - now)
+            if not self._wake.wait(STATUS_WAKE_S):
+                self._last_run = time.monotonic()
+            self._wake.clear()
+            closing = self._closing.is_set()
             items = self.queue.take()
             try:
                 if items:
@@ -268,6 +277,10 @@ class LiveView:
             except Exception as exc:  # noqa: BLE001 - keep serving; the recording goes on
                 self.error = f"{type(exc).__name__}: {exc}"
                 self.queue.count_dropped(sum(len(it.counter) for it in items))
+            watched = self.watched()
+            if watched:
+                self.subscribed.set()
+            self._period = self.settings.batch_s if watched else IDLE_TICK_S
             if closing:
                 return
 

@@ -17,11 +17,12 @@ class LiveSettings:
     queue_s: float = 2.0
     """Samples the view may have waiting, in seconds of data; beyond it the view skips chunks
     (counted as view drops), the recording never waits."""
-    batch_s: float = 0.02
-    """The view's tick while a viewer is subscribed: what has come since the last tick goes out
-    as one block, whatever the source's chunk size (a serial source at 1 kHz hands over a few
-    samples at a time), s. Most of the view's CPU is spent per tick, not per message; the
-    latency grows by up to one tick."""
+    batch_s: float = 0.015
+    """Shortest interval between the view's blocks while a viewer is subscribed: the first
+    chunk offered after it wakes the view, which sends everything that has come since its
+    last block as one, whatever the source's chunk size (a serial source at 1 kHz hands over a
+    few samples at a time; the simulator's 10 ms chunks go two by two), s. Much of the view's
+    CPU is spent per block, not per message; the latency grows by up to one interval."""
     attitude_hz: float = 50.0
     """Rate of the attitude (FrameTransform) messages, Hz."""
     state_hz: float = 20.0
