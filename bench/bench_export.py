@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 import pyarrow as pa, pyarrow.csv as pc
 from imucal.commands.common import load_input
-d = load_input(Path(sys.argv[1]))
+d = load_input(Path(sys.argv[1]), truth=False)  # the loader export itself uses
 cols = {"t": d.t, "ax": d.accel[:, 0], "ay": d.accel[:, 1], "az": d.accel[:, 2],
         "gx": d.gyro[:, 0], "gy": d.gyro[:, 1], "gz": d.gyro[:, 2]}
 if d.temp is not None:
@@ -67,7 +67,7 @@ def main() -> None:
         "imucal": [py, "-m", "imucal", "export", str(src), "-o", str(WORK / "ours.csv")],
         "pyarrow": [py, "-c", PEER, str(src), str(WORK / "peer.csv")],
         "load only": [py, "-c", "import sys; from pathlib import Path; from imucal.commands."
-                      "common import load_input; load_input(Path(sys.argv[1]))", str(src)],
+                      "common import load_input; load_input(Path(sys.argv[1]), truth=False)", str(src)],
         "bare": [py, "-c", "import numpy"],
     }
     res: dict[str, list[tuple[float, int]]] = {k: [] for k in cases}
@@ -85,7 +85,8 @@ def main() -> None:
     bare_m = min(m for _, m in res["bare"])
     print(f"{n} samples, {decoded / 1e6:.0f} MB decoded"
           f"{' incl. truth' if truth else ''}; best of {a.repeat}, interleaved "
-          "(absolute times on a loaded machine are indicative only)")
+          f"(absolute times on a loaded machine are indicative only; load average "
+          f"{os.getloadavg()[0]:.1f})")
     for k in ("imucal", "pyarrow", "load only"):
         w = min(x for x, _ in res[k])
         m = max(x for _, x in res[k])
