@@ -147,7 +147,9 @@ def pass_weights(t: np.ndarray, still_first: bool, still_last: bool, tau_s: floa
     so its variance is taken as σ²·(1 + R·exp(−2t/τ)) with R = 10⁴ (its start 100× worse
     than a converged pass), against σ² for a converged one."""
     def var(ts: np.ndarray, still: bool) -> np.ndarray:
-        return 1.0 if still else 1.0 + 1e4 * np.exp(-2.0 * np.maximum(ts, 0.0) / tau_s)
+        if still:
+            return np.ones_like(ts, dtype=float)
+        return 1.0 + 1e4 * np.exp(-2.0 * np.maximum(ts, 0.0) / tau_s)
 
     vf, vb = var(t - t[0], still_first), var(t[-1] - t, still_last)
     return np.broadcast_to(vf / (vf + vb), t.shape).astype(float)
