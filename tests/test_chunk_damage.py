@@ -4,11 +4,17 @@ samples lost at the edges counted as dropped, and what a repaired file remembers
 
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
+
 import numpy as np
+import pytest
 from conftest import assert_one_line_error, run_cli
 from mcap.reader import make_reader
 
+from imucal.errors import ImucalWarning
 from imucal.session.model import SensorConfig
+from imucal.session.reader import read_session
 from imucal.session.writer import SessionWriter
 
 
@@ -49,3 +55,44 @@ def test_a_damaged_only_chunk_of_samples_is_named_not_an_empty_session(tmp_path)
         assert_one_line_error(proc)
         assert "holds no samples" not in proc.stderr, proc.stderr
         assert "damaged" in proc.stderr and "no sample could be recovered" in proc.stderr
+
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+def _sample_chunks(path) -> list[tuple[int, int, int]]:
+    """(start, length, messages) of every /imu/raw chunk, from the summary (the mcap library)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    raw_id = next(c.id for c in summary.channels.values() if c.topic == "/imu/raw")
+    out = []
+    for ci in summary.chunk_indexes:
+        if raw_id in ci.message_index_offsets:
+            n = (ci.message_index_length - 15) // 16  # one 16-byte entry per message
+            out.append((ci.chunk_start_offset, ci.chunk_length, n))
+    return sorted(out)
+
+
+@pytest.mark.parametrize("name", ["flight", "static"])
+def test_a_flipped_bit_in_a_written_session_costs_about_a_second(tmp_path, name):
+    path = SAMPLES / f"{name}.mcap"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        whole = read_session(path)
+    chunks = _sample_chunks(path)
+    rate = whole.config.rate_hz
+    assert max(n for *_, n in chunks) <= rate * 1.01  # a second at most, as capture writes
+    start, length, n = chunks[3]
+    bad = tmp_path / "bad.mcap"
+    _flip(path, start + length // 2, bad)
+    with pytest.warns(ImucalWarning, match="damaged"):
+        s = read_session(bad)
+    assert s.samples == whole.samples - n and s.dropped == n
+
+
+def test_writers_chunk_about_a_second_at_the_nominal_rate(tmp_path):
+    for rate, expected in ((100.0, 100), (1000.0, 1000), (200.0, 200), (1e6, 16384), (1.0, 64)):
+        w = SessionWriter(tmp_path / f"r{rate}.mcap", SensorConfig(rate_hz=rate))
+        assert w.chunk_samples == expected
+        w.close()
+

@@ -13,7 +13,7 @@ SAMPLES = ROOT / "sample_logs"
 
 def _truncated(tmp_path):
     path = tmp_path / "b3.mcap"
-    path.write_bytes((SAMPLES / "multi_position.mcap").read_bytes()[:500_000])
+    path.write_bytes((SAMPLES / "multi_position.mcap").read_bytes()[:1_500_000])  # ~16 k of 22 k samples
     return path
 
 

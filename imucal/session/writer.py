@@ -26,6 +26,22 @@ TRUTH_CHANNEL = 2
 POSE_CHANNEL = 3
 ROS_IMU_CHANNEL = 4
 DEFAULT_CHUNK_SAMPLES = 16384
+"""The most samples in one chunk."""
+DEFAULT_CHUNK_S = 1.0
+"""A chunk holds about this much recording at the nominal rate (as a capture's one-second
+flushes make them): a flipped bit fails one chunk's CRC, so it costs a second, not the recording
+(docs/session-format.md, "Layout and robustness")."""
+MIN_CHUNK_SAMPLES = 64
+
+
+def chunk_samples_for(rate_hz: float) -> int:
+    """Samples per chunk for a nominal rate: about :data:`DEFAULT_CHUNK_S`, between
+    :data:`MIN_CHUNK_SAMPLES` and :data:`DEFAULT_CHUNK_SAMPLES`."""
+    try:
+        n = round(float(rate_hz) * DEFAULT_CHUNK_S)
+    except (TypeError, ValueError, OverflowError):
+        return DEFAULT_CHUNK_SAMPLES
+    return int(min(DEFAULT_CHUNK_SAMPLES, max(MIN_CHUNK_SAMPLES, n)))
 DEFAULT_COMPRESSION = "lz4"
 
 
@@ -33,6 +49,8 @@ class SessionWriter:
     """Writes one session file.
 
     ``compression`` is "lz4" (default: fastest to read), "zstd" (smaller) or "" (none).
+    ``chunk_samples`` bounds a chunk; by default a chunk holds about a second at the
+    configuration's nominal rate (:func:`chunk_samples_for`), so damage costs a second.
     ``ros_imu`` also writes every sample as a standard ``sensor_msgs/msg/Imu`` in SI on
     ``/imu/data`` (nominal sensitivities, sensor frame), for ROS tools (docs/session-format.md).
     Use as a context manager, or call :meth:`close`.
@@ -52,12 +70,13 @@ class SessionWriter:
         with_truth: bool = False,
         ros_imu: bool = False,
         compression: str = DEFAULT_COMPRESSION,
-        chunk_samples: int = DEFAULT_CHUNK_SAMPLES,
+        chunk_samples: int | None = None,
         exclusive: bool = False,
     ) -> None:
         self.path = Path(path)
         self.compression = compression
-        self.chunk_samples = int(chunk_samples)
+        self.chunk_samples = int(chunk_samples_for(config.rate_hz) if chunk_samples is None
+                                 else chunk_samples)
         self._scales = (config.accel_scale, config.gyro_scale)  # a bad config fails before
         self._f = _open_locked(self.path, exclusive)                # the file is touched
         self._pos = 0
