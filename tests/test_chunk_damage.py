@@ -4,6 +4,7 @@ samples lost at the edges counted as dropped, and what a repaired file remembers
 
 from __future__ import annotations
 
+import json
 import warnings
 from pathlib import Path
 
@@ -96,3 +97,48 @@ def test_writers_chunk_about_a_second_at_the_nominal_rate(tmp_path):
         assert w.chunk_samples == expected
         w.close()
 
+
+def _three_chunks(tmp_path):
+    path = tmp_path / "three.mcap"
+    data = _samples(3000)
+    with SessionWriter(path, SensorConfig(source="serial"), chunk_samples=1000) as w:
+        w.write_samples(*data)
+    return path, _sample_chunks(path)
+
+
+@pytest.mark.parametrize(("which", "before", "after"), [(0, 1000, 0), (2, 0, 1000), (1, 0, 0)])
+def test_samples_lost_at_either_end_count_as_dropped_also_after_repair(tmp_path, which, before,
+                                                                        after):
+    path, chunks = _three_chunks(tmp_path)
+    start, length, _ = chunks[which]
+    bad = tmp_path / "bad.mcap"
+    _flip(path, start + length // 2, bad)
+    with pytest.warns(ImucalWarning, match="damaged"):
+        s = read_session(bad)
+    assert s.samples == 2000 and s.dropped == 1000
+    assert (s.lost_before, s.lost_after) == (before, after)
+    info = json.loads(run_cli("info", bad, "--json").stdout)
+    assert info["samples"] == 2000 and info["dropped"] == 1000 and info["truncated"]
+    fixed = tmp_path / "fixed.mcap"
+    run_cli("repair", bad, "-o", fixed)
+    info = json.loads(run_cli("info", fixed, "--json").stdout)
+    assert info["samples"] == 2000 and info["dropped"] == 1000 and not info["truncated"]
+    assert (info["lost_before"], info["lost_after"]) == (before, after)
+    assert info["repaired"]["file"] == "bad.mcap" and info["repaired"]["dropped"] == "1000"
+    assert "CRC" in info["repaired"]["problem"]
+    assert "repaired" in run_cli("info", fixed).stdout
+    # the repaired copy's repair keeps the count (a repair of a repair, complete)
+    again = tmp_path / "again.mcap"
+    run_cli("repair", fixed, "-o", again)
+    assert json.loads(run_cli("info", again, "--json").stdout)["dropped"] == 1000
+
+
+def test_an_undamaged_file_whose_sequence_starts_late_drops_nothing(tmp_path):
+    """A file cut out of a longer recording by another tool keeps its sequence numbers: only
+    damage makes them count as lost samples."""
+    path = tmp_path / "late.mcap"
+    with SessionWriter(path, SensorConfig(), chunk_samples=1000) as w:
+        w._counts[1] = 5000  # as if 5000 messages came before
+        w.write_samples(*_samples(2000))
+    s = read_session(path)
+    assert not s.truncated and s.dropped == 0 and s.lost_before == 0

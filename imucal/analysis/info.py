@@ -15,6 +15,7 @@ from imucal.logs import log_kind
 from imucal.logs.common import SourceSelection
 from imucal.session.model import Session
 from imucal.session.reader import read_session, truncation_reason
+from imucal.session.schema import REPAIR_METADATA
 
 
 def describe(path: str | Path, units: CsvUnits | None = None,
@@ -43,7 +44,9 @@ def describe(path: str | Path, units: CsvUnits | None = None,
             info = _session_info(path, session)
             # the same keys as a session with samples (docs/conventions.md §3), all empty
             info.update(samples=0, duration_s=0.0, rate_hz=None,
-                        nominal_rate_hz=session.config.rate_hz, dropped=0, gap_count=0,
+                        nominal_rate_hz=session.config.rate_hz, dropped=session.dropped,
+                        lost_before=session.lost_before, lost_after=session.lost_after,
+                        gap_count=0,
                         gaps=[], source=session.config.source, temperature_c=None,
                         saturated_samples=0)
             return info
@@ -82,6 +85,7 @@ def _session_info(path: Path, session: Session) -> dict:
         "verified": session.config.source != "serial-text",
         # text lines carry no CRC: only their form and range were checked at capture
         "imported": session.metadata.get("imucal.import"),
+        "repaired": session.metadata.get(REPAIR_METADATA),
     }
 
 
@@ -92,6 +96,8 @@ def _add_data(info: dict, data: ImuData) -> None:
         rate_hz=data.rate_hz,
         nominal_rate_hz=data.config.rate_hz if data.config else None,
         dropped=data.dropped,
+        lost_before=data.lost_before,
+        lost_after=data.lost_after,
         gap_count=int(len(data.gaps)),
         gaps=[{"index": int(i), "t": float(data.t[i]), "missing": int(m)}
               for i, m in data.gaps[:100]],

@@ -68,8 +68,12 @@ def info_cmd(
         ("rate", rate),
         ("dropped", f"{info['dropped']} samples in {info['gap_count']} gap(s)"),
     ]
+    if info.get("lost_before"):
+        rows.append(("", f"  before the first sample: {info['lost_before']} lost"))
     for g in info["gaps"][:5]:
         rows.append(("", f"  at t = {g['t']:.3f} s (sample {g['index']}): {g['missing']} lost"))
+    if info.get("lost_after"):
+        rows.append(("", f"  after the last sample: {info['lost_after']} lost"))
     if info.get("temperature_c"):
         tc = info["temperature_c"]
         rows.append(("temperature", f"{tc['min']:.2f} … {tc['max']:.2f} °C"))
@@ -111,6 +115,11 @@ def info_cmd(
         state = "truncated" if info["truncated"] else "complete"
         rows.append(("file", f"{info['file_bytes']:,} bytes, {info['compression'] or 'no'} "
                      f"compression, {state}"))
+        repaired = info.get("repaired")
+        if repaired:
+            rows.append(("repaired", f"from {repaired.get('file', '?')}: "
+                         f"{repaired.get('problem', '')}; {repaired.get('dropped', '?')} "
+                         "samples missing"))
         if info.get("source") == "serial-text":
             rows.append(("verified", "no: text lines carry no CRC; only their form and range "
                          "were checked"))

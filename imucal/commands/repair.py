@@ -27,7 +27,7 @@ def repair_cmd(
 
     Every complete chunk whose CRC checks out is kept — also those after a damaged one — and
     written as a complete, indexed file; a damaged chunk is left out (its samples show as
-    dropped)."""
+    dropped: the repaired file records what was lost, and `imucal info` shows it)."""
     from imucal.io.output import atomic_output, check_outputs, refuse_existing
     from imucal.session.reader import read_session, truncation_reason
     from imucal.session.writer import write_session
@@ -38,7 +38,7 @@ def repair_cmd(
         warnings.simplefilter("ignore")
         session = read_session(broken)
     with atomic_output(output) as tmp:
-        write_session(tmp, session)
+        write_session(tmp, session, extra_metadata=repair_metadata(session, broken.name))
     name, out = escape(broken.name), escape(str(output))
     if session.truncated:
         problem = escape(truncation_reason(session))
@@ -49,6 +49,28 @@ def repair_cmd(
     else:
         console.print(f"[green]{name} was complete[/]; wrote an identical session to "
                       f"{out} ({session.samples:,} samples)")
+
+
+def repair_metadata(session, name: str) -> dict[str, dict[str, str]]:
+    """The metadata records the repaired copy carries besides the configuration and truth: the
+    input's others (a flight log's ``imucal.import`` …) and, for a damaged or unfinished input,
+    ``imucal.repair``: what was wrong and how many samples are missing, so the complete copy
+    still counts them as dropped (the ones before the first and after the last sample, which
+    its counter cannot show) — docs/session-format.md."""
+    from imucal import __version__
+    from imucal.session import schema as ss
+    from imucal.session.reader import truncation_reason
+
+    out = {k: v for k, v in session.metadata.items()
+           if k not in (ss.CONFIG_METADATA, ss.TRUTH_METADATA)}
+    if session.truncated:
+        out[ss.REPAIR_METADATA] = {
+            "file": name, "problem": truncation_reason(session),
+            "samples": str(session.samples), "dropped": str(session.dropped),
+            "lost_before": str(session.lost_before), "lost_after": str(session.lost_after),
+            "recovered_bytes": str(session.recovered_bytes),
+            "file_bytes": str(session.file_bytes), "by": f"imucal {__version__}"}
+    return out
 
 
 def register(app) -> None:

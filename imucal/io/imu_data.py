@@ -41,6 +41,10 @@ class ImuData:
     source: str
     name: str
     gaps: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    lost_before: int = 0
+    """Samples known to be missing before the first (and ``lost_after``: after the last), which
+    no gap can show: a session's damaged first or last chunk, or what its repair left out."""
+    lost_after: int = 0
     config: SensorConfig | None = None
     truth_q: np.ndarray | None = None
     truth_omega: np.ndarray | None = None
@@ -87,7 +91,8 @@ class ImuData:
 
     @property
     def dropped(self) -> int:
-        return int(self.gaps[:, 1].sum()) if len(self.gaps) else 0
+        inside = int(self.gaps[:, 1].sum()) if len(self.gaps) else 0
+        return inside + self.lost_before + self.lost_after
 
     def segments(self) -> list[slice]:
         """Contiguous runs of samples (no dropped samples inside), in order."""
@@ -176,6 +181,8 @@ def from_session(session: Session, name: str = "") -> ImuData:
         source=cfg.source,
         name=name or (session.path.name if session.path else ""),
         gaps=gaps,
+        lost_before=session.lost_before,
+        lost_after=session.lost_after,
         config=cfg,
         truth_q=truth_q,
         truth_omega=truth_omega,

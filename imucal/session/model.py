@@ -121,6 +121,11 @@ class Session:
     recovered_bytes: int = 0
     file_bytes: int = 0
     compression: str = ""
+    lost_before: int = 0
+    """Samples known to be missing before the first one (a damaged first chunk, or what a
+    repair left out there): the counter cannot show them."""
+    lost_after: int = 0
+    """Samples known to be missing after the last one (as ``lost_before``)."""
 
     @property
     def samples(self) -> int:
@@ -132,11 +137,13 @@ class Session:
 
     @property
     def dropped(self) -> int:
-        """Samples lost, from gaps in the device counter."""
+        """Samples lost: gaps in the device counter, and those known to be missing before the
+        first and after the last sample (``lost_before``, ``lost_after``)."""
+        edges = self.lost_before + self.lost_after
         c = self.unwrapped_counter()
         if c.size < 2:
-            return 0
-        return int(c[-1] - c[0] + 1 - c.size)
+            return edges
+        return int(c[-1] - c[0] + 1 - c.size) + edges
 
 
 def unwrap_counter(counter: np.ndarray) -> np.ndarray:

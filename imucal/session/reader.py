@@ -60,6 +60,10 @@ class _Sink:
     def __init__(self, spec: FieldSpec, capacity: int | None):
         self.spec = spec
         self.n = 0
+        self.first_seq: int | None = None
+        self.last_seq: int | None = None
+        """The message sequence numbers of the first and last record kept (file order): with
+        damage, the messages missing before the first and after the last (docs/session-format.md)."""
         self.parts: list[dict[str, np.ndarray]] = []
         """The compact parts (used once ``arrays`` is None)."""
         self.arrays: dict[str, np.ndarray] | None = None
@@ -68,6 +72,14 @@ class _Sink:
         if capacity:
             self.arrays = {k: np.empty((capacity, *shape), dt) for k, (dt, shape) in spec.items()}
             self._bytes = {k: _row_bytes(a) for k, a in self.arrays.items()}
+
+    def note(self, records: np.ndarray) -> None:
+        """Remember the sequence numbers of a run of records taken (on the main thread)."""
+        if len(records):
+            seq = records["sequence"]
+            if self.first_seq is None:
+                self.first_seq = int(seq[0])
+            self.last_seq = int(seq[-1])
 
     def reserve(self, k: int) -> int | None:
         """The first of ``k`` output rows for the next run of records, or None when the run
@@ -88,6 +100,7 @@ class _Sink:
 
     def add(self, records: np.ndarray) -> None:
         """Append a run of whole records (a view into a decompressed chunk), on the main thread."""
+        self.note(records)
         start = self.reserve(len(records))
         if start is not None:
             self.copy(records, start)
@@ -177,6 +190,8 @@ class _Reader:
         self.compressions: set[str] = set()
         self.cut_at: int | None = None
         """Where the file is cut short (an incomplete record starts), if it is."""
+        self.counts_verified = False
+        """The summary's message counts are its own (CRC checked), not just bounded."""
         self.damaged: list[tuple[int, int, str]] = []
         """(offset, bytes lost, why) of each damaged record that was skipped."""
         self.unclosed = False
@@ -321,6 +336,7 @@ class _Reader:
                     counts = mr.parse_statistics(self.buf.read(body, length))
                     if verified or all(v <= size for v in counts.values()):
                         self.capacity = counts
+                        self.counts_verified = verified
                 elif op == mr.OP_CHUNK_INDEX:
                     off, ln = mr.parse_chunk_index(self.buf.read(body, length))
                     if len(mr.MAGIC) < off and off + ln <= start:
@@ -451,6 +467,7 @@ class _Reader:
                 if start is None:
                     sink.add(value)
                 else:
+                    sink.note(value)
                     target = (sink, start)
             targets.append(target)
 
@@ -758,6 +775,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     truth_params = _truth_params(r)
     config = _config(r, path)
     metadata = dict(r.metadata)
+    lost_before, lost_after = _lost_at_edges(r, sample_ids[0], metadata)
     channels = []
     for c in sorted(r.channels.values(), key=lambda c: c.id):
         schema = r.schemas.get(c.schema_id)
@@ -785,7 +803,35 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         recovered_bytes=r.recovered if r.truncated else size,
         file_bytes=size,
         compression=",".join(sorted(r.compressions)),
+        lost_before=lost_before,
+        lost_after=lost_after,
     )
+
+
+def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]]) -> tuple[int, int]:
+    """Samples missing before the first sample read and after the last: the device counter
+    cannot show them (it only jumps between samples), so they come from the damage itself —
+    the sequence number of the first sound record (imucal's writer numbers a channel's
+    messages from 0) and the summary's message count beyond the last one, when the summary is
+    sound — and from a repaired file's ``imucal.repair`` record (what its repair left out)."""
+    before = after = 0
+    rep = metadata.get(ss.REPAIR_METADATA, {})
+    try:
+        before, after = (max(0, int(rep.get(k, "0"))) for k in ("lost_before", "lost_after"))
+    except ValueError:
+        r.notes.append(f"the {ss.REPAIR_METADATA} record is damaged: its counts were ignored")
+        before = after = 0
+    sink = r.fixed[cid][1]
+    if not r.damaged or sink.first_seq is None or sink.last_seq is None:
+        return before, after
+    first, last = sink.first_seq, sink.last_seq
+    count = r.capacity.get(cid) if r.counts_verified else None
+    if last - first + 1 < sink.n or (count is not None and last >= count):
+        return before, after  # sequence numbers that do not count the messages: not used
+    before += first
+    if count is not None:
+        after += count - 1 - last
+    return before, after
 
 
 def read_session_reference(path: str | Path) -> dict[str, np.ndarray]:

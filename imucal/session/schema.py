@@ -169,6 +169,8 @@ CONFIG_METADATA = "imucal.config"
 """Metadata record with the sensor configuration (string values; see docs)."""
 TRUTH_METADATA = "imucal.truth"
 """Metadata record with the simulator's true errors and noise parameters (JSON values)."""
+REPAIR_METADATA = "imucal.repair"
+"""Metadata record `imucal repair` adds: what the input lost (docs/session-format.md)."""
 
 MESSAGE_HEADER = [
     ("opcode", "u1"),
