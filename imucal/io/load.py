@@ -58,6 +58,8 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
             session = read_session(path)
         data = from_session(session)
         found = [str(w.message) for w in caught]
+        if (doubt := config_doubt(session)) is not None:
+            found.append(f"{path.name}: {doubt}")
         data.notes.extend(found)
         data.load_warnings.extend(found)
         if session.samples == 0:
@@ -75,6 +77,44 @@ def no_samples_reason(session: Session, path: Path) -> str:
         return (f"{path.name}: {truncation_reason(session)}: no sample could be recovered "
                 "(every chunk of samples is damaged or missing), so nothing can be analysed")
     return f"{path.name}: the session holds no samples"
+
+
+STILL_GYRO_RAD_S = 0.1
+"""A sample turning slower than this (about 6 deg/s) counts as still for :func:`config_doubt`."""
+GRAVITY_BAND_G = (0.7, 1.4)
+"""At rest the accelerometer reads 1 g; a range off by a factor of two reads 0.5 or 2 g."""
+DOUBT_SUBSAMPLE = 8192
+"""Samples :func:`config_doubt` looks at (evenly spread), so it costs nothing on long sessions."""
+
+
+def config_doubt(session: Session) -> str | None:
+    """Whether the configuration's accelerometer range fits the counts: the median magnitude of
+    (mostly) still samples, at the configured range, is about 1 g. A metadata record sits outside
+    the CRC-checked chunks (docs/session-format.md), so a damaged ``accel_range_g`` that is still
+    one of the chip's ranges would otherwise convert every sample wrongly without a word. Looks at
+    an even subsample; None when it fits (or there are too few samples to tell)."""
+    import numpy as np
+
+    from imucal import mpu6050
+
+    n = session.samples
+    if n < 10:
+        return None
+    raw = session.raw[:: max(1, n // DOUBT_SUBSAMPLE)]
+    cfg = session.config
+    a = np.linalg.norm(raw[:, 0:3].astype(np.float64), axis=1) * (cfg.accel_scale / mpu6050.G0)
+    w = np.linalg.norm(raw[:, 4:7].astype(np.float64), axis=1) * cfg.gyro_scale
+    still = w < STILL_GYRO_RAD_S
+    g = float(np.median(a[still] if still.sum() >= 10 else a))
+    lo, hi = GRAVITY_BAND_G
+    if lo <= g <= hi or g == 0.0:
+        return None
+    r = cfg.accel_range_g
+    fits = min(mpu6050.ACCEL_RANGES, key=lambda alt: abs(np.log(g * alt / r)))
+    hint = (f"; at ±{fits} g it would read {g * fits / r:.2f} g" if fits != r else "")
+    return (f"the accelerometer reads {g:.2f} g at rest (median), not about 1 g, at the "
+            f"configured range ±{r} g (accel_range_g in the imucal.config record, which no "
+            f"checksum covers): the configuration may be wrong{hint}")
 
 
 MIN_SAMPLES = 2
