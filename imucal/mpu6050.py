@@ -150,6 +150,11 @@ def accel_repeat_note(dlpf_cfg: int, smplrt_div: int) -> str:
             "gyro and temperature are sampled at the full rate")
 
 
+MIN_RATE_HZ = 1000.0 / 256
+"""The slowest sample rate an MPU-6050 runs at: 1 kHz gyro output / (1 + SMPLRT_DIV 255)
+≈ 3.9 Hz."""
+
+
 def divider_for_rate(rate_hz: float, dlpf_cfg: int) -> int:
     """The SMPLRT_DIV (0..255) whose sample rate is closest to ``rate_hz``."""
     div = round(gyro_output_rate_hz(dlpf_cfg) / rate_hz) - 1

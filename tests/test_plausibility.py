@@ -209,3 +209,19 @@ def test_gyro_bias_sigma_covers_its_error_over_seeds(tmp_path):
     inside = float(np.mean(np.abs(z) < 1.0))
     assert np.abs(z).max() < 4.0 and 0.45 < inside < 0.95, (inside, np.round(z, 1))
     assert np.max(sig) < 5e-4 and np.min(sig) > 2e-5, sig
+
+
+def test_a_csv_with_time_in_milliseconds_is_refused(tmp_path, flight_session):
+    """t in ms reads as 0.2 Hz over 10,000 s: slower than an MPU-6050 can run (≈ 3.9 Hz)."""
+    from conftest import assert_one_line_error
+
+    csv = tmp_path / "f.csv"
+    run_cli("export", flight_session, "-o", csv)
+    lines = csv.read_text().splitlines()
+    ms = tmp_path / "ms.csv"
+    ms.write_text("\n".join([lines[0]] + [",".join([repr(float(r.split(",")[0]) * 1000),
+                                                    *r.split(",")[1:]]) for r in lines[1:]]))
+    for cmd in ("info", "drift", "fuse"):
+        assert_one_line_error(run_cli(cmd, ms, check=False), "seconds", "milliseconds",
+                              "divide it by 1000")
+    assert json.loads(run_cli("info", csv, "--json").stdout)["rate_hz"] > 100

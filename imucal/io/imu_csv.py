@@ -218,8 +218,21 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     has_temp = "temp" in cols and df[cols["temp"]].notna().any()  # an empty column: no temp
     temp = _numeric(df, cols, "temp", path) if has_temp else None
     gaps, rate = gaps_from_time(t)
+    check_rate(rate, path)
     return ImuData(t=t - t[0], accel=accel, gyro=gyro, temp=temp, rate_hz=rate, source="csv",
                    name=path.name, gaps=gaps)
+
+
+def check_rate(rate_hz: float, path: Path) -> None:
+    """Refuse a sample rate below what an MPU-6050 can run at (:data:`mpu6050.MIN_RATE_HZ`):
+    a t column in milliseconds (or microseconds) reads as 1000× (10⁶×) too slow, and every
+    figure after it (noise densities, filter gains, drift per hour) would be wrong."""
+    if math.isfinite(rate_hz) and rate_hz < mpu6050.MIN_RATE_HZ:
+        period = 1.0 / rate_hz
+        raise ImucalError(
+            f"{path.name}: the rows are {period:.4g} apart in t, a rate of {rate_hz:.3g} Hz, "
+            f"below the MPU-6050's slowest ({mpu6050.MIN_RATE_HZ:.1f} Hz): t must be in "
+            "seconds — if it is in milliseconds, divide it by 1000 (microseconds: by 10⁶)")
 
 
 def read_reference_csv(path: str | Path, what: str = "reference",
