@@ -40,8 +40,10 @@ def _dataflash_imu_records(path: Path) -> tuple[list[int], dict[str, int]]:
     return ofs, field
 
 
-def _ulog_field_offsets(path: Path, topic: str, field: str) -> list[int]:
-    """File offsets of ``field`` (e.g. accelerometer_m_s2[2]) in every data message of topic."""
+def _ulog_field_offsets(path: Path, topic: str, field: str, multi_id: int | None = None,
+                        ) -> list[int]:
+    """File offsets of ``field`` (e.g. accelerometer_m_s2[2]) in every data message of topic
+    (of one instance when multi_id is given)."""
     from pyulog import ULog
 
     fmt = ULog(str(path), message_name_filter_list=[topic]).message_formats[topic]
@@ -56,7 +58,8 @@ def _ulog_field_offsets(path: Path, topic: str, field: str) -> list[int]:
     pos, ids, out = 16, set(), []
     while pos + 3 <= len(raw):
         size, kind, body = raw[pos] | raw[pos + 1] << 8, raw[pos + 2], pos + 3
-        if kind == ord("A") and raw[body + 3: body + size].decode() == topic:
+        if kind == ord("A") and raw[body + 3: body + size].decode() == topic and \
+                multi_id in (None, raw[body]):
             ids.add(struct.unpack_from("<H", raw, body + 1)[0])
         elif kind == ord("D") and struct.unpack_from("<H", raw, body)[0] in ids:
             out.append(body + 2 + off)
@@ -101,6 +104,10 @@ def test_a_flipped_bit_in_a_dataflash_accel_is_dropped_and_named(tmp_path):
     assert az.size == 44 and np.abs(az).max() < 20
     res = json.loads(run_cli("import", path, "-o", tmp_path / "s.mcap", "--json").stdout)
     assert res["samples"] == 44 and res["accel_range_g"] == 2  # not ±16 g for one bad value
+    from imucal.session.reader import read_session
+
+    meta = read_session(tmp_path / "s.mcap").metadata["imucal.import"]
+    assert "1 sample(s) with values no IMU measures dropped" in meta["warnings"]
 
 
 @needs_data
@@ -302,3 +309,32 @@ def test_import_keeps_the_logs_timing(tmp_path, name):
     if name == "test.BIN":  # 50 Hz with ms jitter: the session's times are the fitted grid
         assert log.rate_hz == pytest.approx(50.2, abs=0.05)
         assert np.abs(sess.t - log.t).max() < 0.25 * period
+
+
+# ------------------------------------------------------------------ interpolated streams
+@needs_data
+def test_a_corrupt_temperature_or_gyro_is_not_interpolated_across_the_log(tmp_path):
+    from imucal.logs import SourceSelection, read_log
+
+    src = FLIGHT / "sample_log_small.ulg"
+    clean = read_log(src)
+    b = bytearray(src.read_bytes())
+    for inst in (0, 1, 2):
+        at = _ulog_field_offsets(src, "sensor_accel", "temperature", inst)
+        _flip_top_byte(b, at[2])  # the 3rd 1 Hz temperature of each instance: 40 °C → 7e20 °C
+        at = _ulog_field_offsets(src, "sensor_gyro", "x", inst)
+        struct.pack_into("<f", b, at[3], 3e20)  # (a flip of a small value makes it smaller)
+    (tmp_path / "t.ulg").write_bytes(bytes(b))
+    bad = read_log(tmp_path / "t.ulg")
+    # sensor_combined's temperature comes from the selected IMU's sensor_accel at 1 Hz: the
+    # corrupt one is skipped and interpolated across, not spread over ~200 samples
+    assert bad.n == clean.n == 1298
+    assert np.abs(bad.temp - clean.temp).max() < 0.5
+    assert any("1 temperature sample(s) with values no IMU measures" in n
+               for n in bad.log_info["notes"])
+    for inst in (0, 1, 2):  # the 1 Hz sensor_accel + sensor_gyro sources
+        one = read_log(tmp_path / "t.ulg", SourceSelection(topic="sensor_accel", imu=inst))
+        assert np.isfinite(one.gyro).all() and np.abs(one.gyro).max() < 10
+        assert one.n == 5 and np.isfinite(one.temp).all()  # its own bad temperature: dropped
+        assert any(f"sensor_gyro[{inst}]: 1 gyro sample(s)" in w
+                   for w in one.log_info["warnings"])

@@ -309,7 +309,34 @@ def out_of_sequence(t: np.ndarray) -> np.ndarray:
     return bad
 
 
-def _placeholder_temperature(temp: np.ndarray | None) -> bool:
+def clean_aux(t: np.ndarray, v: np.ndarray, name: str, kind: str, out: list[str],
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """A stream interpolated onto the IMU samples (a gyro topic onto the accelerometer's
+    instants, a temperature onto another topic's samples) without its samples whose values no
+    IMU measures or whose time stamps are out of sequence (one corrupt stamp would otherwise
+    stretch the interpolation over the whole log); ``out`` is told how many were skipped."""
+    from imucal.io.load import LOG_GYRO_LIMIT_DPS, beyond_limits, impossible_log_samples
+
+    t = np.asarray(t, float)
+    v = np.asarray(v, float)
+    if kind == "gyro":
+        bad = beyond_limits(v, np.radians(LOG_GYRO_LIMIT_DPS))
+    else:
+        bad = impossible_log_samples(np.zeros((t.size, 3)), np.zeros((t.size, 3)), v)["temp"]
+    if placeholder_temperature(v) and kind != "gyro":
+        return t, v  # all 0.0 / NaN: the source's own test says "no temperature"
+    bad_t = np.zeros(t.size, bool)
+    bad_t[~bad] = out_of_sequence(t[~bad])
+    if bad.any() or bad_t.any():
+        out.append(f"{name}: {int(bad.sum())} {kind} sample(s) with values no IMU measures and "
+                   f"{int(bad_t.sum())} with a time stamp out of sequence skipped; the {kind} "
+                   "is interpolated across them")
+        keep = ~(bad | bad_t)
+        t, v = t[keep], v[keep]
+    return t, v
+
+
+def placeholder_temperature(temp: np.ndarray | None) -> bool:
     """A temperature that is exactly 0.0 °C (or NaN) on every sample is a field the driver
     never filled (PX4 logs 0 for sensors without a temperature): no temperature."""
     if temp is None or not temp.size:
@@ -340,7 +367,7 @@ def _clean(log: LogImu, t: np.ndarray) -> np.ndarray:
     )
 
     label = log.source.label
-    if _placeholder_temperature(log.temp):
+    if placeholder_temperature(log.temp):
         what = "NaN" if np.isnan(log.temp[0]) else "exactly 0.0 °C"
         log.notes.append(f"{label}: the temperature is {what} on every sample (a placeholder "
                          "the driver never filled): taken as no temperature")

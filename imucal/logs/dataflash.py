@@ -31,6 +31,7 @@ from imucal.logs.common import (
     Source,
     SourceSelection,
     choose,
+    clean_aux,
     describe_stream,
     euler_deg_to_q,
     frd_ned_to_sensor_enu,
@@ -292,7 +293,7 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         (na, da), (ng, dg) = accs[inst], gyrs[inst]
         ta = (da["SampleUS"] if "SampleUS" in da else da["TimeUS"]) * 1e-6
         tg = (dg["SampleUS"] if "SampleUS" in dg else dg["TimeUS"]) * 1e-6
-        t, a, g, _ = _pair(ta, _vec(da, "Acc"), tg, _vec(dg, "Gyr"))
+        t, a, g, _ = _pair(ta, _vec(da, "Acc"), *clean_aux(tg, _vec(dg, "Gyr"), ng, "gyro", warns))
         rate, dur, gaps = describe_stream(t)
         add(Source("ACC", inst, t.size, rate, True, True, False, dur, gaps, (na, ng)),
             t, a, g, None)
@@ -301,7 +302,7 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         if kind != 0 or (1, inst) not in batches:
             continue
         tg, g = batches[(1, inst)]
-        t, a2, g2, _ = _pair(ta, a, tg, g)
+        t, a2, g2, _ = _pair(ta, a, *clean_aux(tg, g, f"ISBD gyro[{inst}]", "gyro", warns))
         rate, dur, gaps = describe_stream(t)
         add(Source("ISBH", inst, t.size, rate, True, True, False, dur, gaps, ("ISBH", "ISBD")),
             t, a2, g2, None)
@@ -314,9 +315,11 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
                     and s.temperature), None)
         if imu is not None:
             ti, _, _, tempi = streams[id(imu)]
-            temp = np.interp(t, ti, tempi)
-            src.temperature = True
-            notes.append(f"temperature from {imu.label}, interpolated onto the samples")
+            tt, vv = clean_aux(ti, tempi, imu.label, "temperature", notes)
+            if tt.size:
+                temp = np.interp(t, tt, vv)
+                src.temperature = True
+                notes.append(f"temperature from {imu.label}, interpolated onto the samples")
     meta = {"format": "ArduPilot DataFlash", "source": src.label}
     msg = recs.get("MSG")
     if msg is not None and len(msg["Message"]):

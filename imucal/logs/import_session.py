@@ -92,6 +92,8 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = 
                         f"{err_g:.3g} rad/s",
         "samples": str(data.n), "gaps": str(len(data.gaps)),
     })
+    if info["warnings"]:  # what was dropped as damage: in the session its samples are gaps
+        meta["warnings"] = "; ".join(info["warnings"])
     board = meta.get("ver_hw") or meta.get("firmware") or ""
     config = SensorConfig(accel_range_g=ar, gyro_range_dps=gr, dlpf_cfg=-1, smplrt_div=-1,
                           rate_hz=round(float(data.rate_hz), 6), source=f"import:{info['format']}",

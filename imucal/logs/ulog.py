@@ -26,9 +26,11 @@ from imucal.logs.common import (
     Source,
     SourceSelection,
     choose,
+    clean_aux,
     describe_stream,
     frd_ned_to_sensor_enu,
     frd_to_sensor,
+    placeholder_temperature,
 )
 
 MAGIC = b"ULog\x01\x12\x35"
@@ -218,13 +220,22 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
             continue
         dg = data[("sensor_gyro", inst)]
         ta = _t_sample(d)
-        t, a, g = _pair((ta, _xyz(d)), (_t_sample(dg), _xyz(dg)))
+        t, a, g = _pair((ta, _xyz(d)), clean_aux(_t_sample(dg), _xyz(dg),
+                                                 f"sensor_gyro[{inst}]", "gyro", warns))
         temp = None
         if "temperature" in d:
             keep = (ta >= t[0]) & (ta <= t[-1]) if t.size else np.zeros(ta.size, bool)
             temp = np.asarray(d["temperature"], float)[keep]
-            if "device_id" in d and d["device_id"].size:
-                temps[str(int(d["device_id"][0]))] = (ta, np.asarray(d["temperature"], float))
+            if placeholder_temperature(temp):
+                what = "NaN" if np.isnan(temp[0]) else "exactly 0.0 °C"
+                notes.append(f"sensor_accel[{inst}]: the temperature is {what} on every sample "
+                             "(a placeholder the driver never filled): taken as no temperature")
+                temp = None
+            elif "device_id" in d and d["device_id"].size:
+                tt = clean_aux(ta, d["temperature"], f"sensor_accel[{inst}]", "temperature",
+                               notes)
+                if tt[0].size:
+                    temps[str(int(d["device_id"][0]))] = tt
         rate, dur, gaps = describe_stream(t)
         dev = str(int(d["device_id"][0])) if "device_id" in d and d["device_id"].size else ""
         add(Source("sensor_accel", inst, t.size, rate, True, True, temp is not None, dur, gaps,
@@ -238,7 +249,7 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         except (KeyError, ImucalError) as exc:
             notes.append(f"sensor_*_fifo instance {inst} skipped: {exc}")
             continue
-        t, a, g = _pair((ta, a), (tg, g))
+        t, a, g = _pair((ta, a), clean_aux(tg, g, f"sensor_gyro_fifo[{inst}]", "gyro", warns))
         temp = None
         dev = str(int(dev_a[0])) if dev_a is not None and dev_a.size else ""
         if dev in temps:  # the FIFO topics carry no temperature: the same sensor's sensor_accel
