@@ -41,9 +41,12 @@ import json, sys
 import numpy as np
 from imucal.live import messages as lm
 from imucal.live.client import FoxgloveClient
+import time
 c = FoxgloveClient(sys.argv[1], expect=(lm.RAW_TOPIC, lm.SI_TOPIC, lm.TF_TOPIC, lm.STATUS_TOPIC))
 print("subscribed", flush=True)
+t0, w0 = time.process_time(), time.monotonic()
 c.wait_closed(120)
+cpu = 100 * (time.process_time() - t0) / (time.monotonic() - w0)
 c.close()
 raw = c.topic(lm.RAW_TOPIC)
 from imucal.session import schema as ss
@@ -54,7 +57,7 @@ steady = lat[recv > c.subscribed_ns + 500_000_000]
 si = np.frombuffer(b"".join(c.topic(lm.SI_TOPIC).payloads), lm.SI_PAYLOAD)["counter"]
 json.dump({"counters": got.tolist(), "si_counters": si.tolist(),
            "lat_median": float(np.median(steady)), "lat_p99": float(np.percentile(steady, 99)),
-           "lat_max": float(steady.max())}, sys.stdout)
+           "lat_max": float(steady.max()), "viewer_cpu": cpu}, sys.stdout)
 """
 
 
@@ -159,7 +162,9 @@ def main() -> None:
     for x in runs["viewer"]:
         print(f"  viewer received {100 * x['fraction']:.2f} % of /imu/raw and "
               f"{100 * x['si_fraction']:.2f} % of /imu/si after subscribing; latency median "
-              f"{x['lat_median']:.1f} ms, p99 {x['lat_p99']:.1f} ms, max {x['lat_max']:.1f} ms")
+              f"{x['lat_median']:.1f} ms, p99 {x['lat_p99']:.1f} ms, max {x['lat_max']:.1f} ms; "
+              f"the viewer's own CPU {x['viewer_cpu']:.1f} % of one core (not counted; on this "
+              "machine it competes with the capture)")
     every = " ".join(f"{m}={[round(x['total'], 2) for x in runs[m]]}" for m in MODES)
     print(f"  ({time.strftime('%Y-%m-%d %H:%M')}; every run, total %: {every})")
 
