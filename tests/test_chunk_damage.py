@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from imucal.errors import ImucalWarning
 from imucal.session.model import SensorConfig
 from imucal.session.reader import read_session
-from imucal.session.writer import SessionWriter
+from imucal.session.writer import MIN_CHUNK_SAMPLES, SessionWriter
 
 
 def _samples(n: int, rate_hz: float = 100.0):
@@ -75,15 +75,15 @@ def _sample_chunks(path) -> list[tuple[int, int, int]]:
 
 
 @pytest.mark.parametrize("name", ["flight", "static"])
-def test_a_flipped_bit_in_a_written_session_costs_about_a_second(tmp_path, name):
+def test_a_flipped_bit_in_a_written_session_costs_one_chunk(tmp_path, name):
     path = SAMPLES / f"{name}.mcap"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         whole = read_session(path)
     chunks = _sample_chunks(path)
     rate = whole.config.rate_hz
-    assert max(n for *_, n in chunks) <= rate * 1.01  # a second at most, as capture writes
-    start, length, n = chunks[3]
+    assert max(n for *_, n in chunks) <= max(rate, MIN_CHUNK_SAMPLES)  # not the recording
+    start, length, n = chunks[1]
     bad = tmp_path / "bad.mcap"
     _flip(path, start + length // 2, bad)
     with pytest.warns(ImucalWarning, match="damaged"):
@@ -91,8 +91,9 @@ def test_a_flipped_bit_in_a_written_session_costs_about_a_second(tmp_path, name)
     assert s.samples == whole.samples - n and s.dropped == n
 
 
-def test_writers_chunk_about_a_second_at_the_nominal_rate(tmp_path):
-    for rate, expected in ((100.0, 100), (1000.0, 1000), (200.0, 200), (1e6, 16384), (1.0, 64)):
+def test_writers_chunk_about_a_second_at_the_nominal_rate_or_a_minimum(tmp_path):
+    for rate, expected in ((100.0, 2048), (1000.0, 2048), (5000.0, 5000), (1e6, 16384),
+                           (float("nan"), 16384)):
         w = SessionWriter(tmp_path / f"r{rate}.mcap", SensorConfig(rate_hz=rate))
         assert w.chunk_samples == expected
         w.close()
