@@ -269,21 +269,22 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
     alignment at rest; if not (q0 and acc0 from an accelerometer that carries the motion), the
     motion updates of the bias wait turn_settle_s, as after a turn (the low-pass is still
     forgetting its start: its correction is that, not a rate)."""
-    state[:] = 0.0
+    for i in range(STATE_SIZE):
+        state[i] = 0.0
     state[_QG] = 1.0
     for i in range(4):
         state[_QC + i] = q0[i]
     for i in range(3):
         state[_BS + i] = b0[i]
         state[_PS + 4 * i] = p0[i]
-    x0 = np.zeros(N_LP)
+    x0 = np.empty(N_LP)
     x0[0], x0[1], x0[2] = acc0[0], acc0[1], acc0[2]
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        r0 = _rot(q0[0], q0[1], q0[2], q0[3], e[0], e[1], e[2])
-        for i in range(3):
-            x0[3 + 3 * i + j] = r0[i]
+    for j in range(3):  # the columns of R: the unit vectors rotated
+        ex = 1.0 if j == 0 else 0.0
+        ey = 1.0 if j == 1 else 0.0
+        ez = 1.0 if j == 2 else 0.0
+        r0, r1, r2 = _rot(q0[0], q0[1], q0[2], q0[3], ex, ey, ez)
+        x0[3 + j], x0[6 + j], x0[9 + j] = r0, r1, r2
     for i in range(2):
         x0[12 + i] = x0[3 + 3 * i] * b0[0] + x0[4 + 3 * i] * b0[1] + x0[5 + 3 * i] * b0[2]
     bq0, bq2, bqa2 = coef[_B0], coef[_B2], coef[_A2]
@@ -330,22 +331,22 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     m = N_LP
     gw, gx, gy, gz = state[_QG], state[_QG + 1], state[_QG + 2], state[_QG + 3]
     cw, cx, cy, cz = state[_QC], state[_QC + 1], state[_QC + 2], state[_QC + 3]
-    b = state[_BS:_PS].copy()
+    b = np.empty(3)
     P = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
             P[i, j] = state[_PS + 3 * i + j]
-    s1 = state[_S1:_S2].copy()
-    s2 = state[_S2:_Y].copy()
-    y = state[_Y:_SN1].copy()
-    snap1 = state[_SN1:_SN2].copy()
-    snap2 = state[_SN2:_SNY].copy()
-    snapy = state[_SNY:_RG].copy()
-    rg = state[_RG:_RS].copy()
-    rs = state[_RS:_RA].copy()
-    ra = state[_RA:_RSA].copy()
-    rsa = state[_RSA:_RD].copy()
-    rd = state[_RD:_REST_T].copy()
+    s1 = np.empty(m)
+    s2 = np.empty(m)
+    y = np.empty(m)
+    snap1 = np.empty(m)
+    snap2 = np.empty(m)
+    snapy = np.empty(m)
+    rg = np.empty(3)
+    rs = np.empty(3)
+    ra = np.empty(3)
+    rsa = np.empty(3)
+    rd = np.empty(3)
     rest_time = state[_REST_T]
     steady_time = state[_STEADY_T]
     dist_time = state[_DIST_T]
@@ -353,11 +354,28 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     wz = state[_WZ]
     g_ref = state[_GREF]
     t_prev = state[_TPREV]
-    snapb = state[_SNB:_SNP].copy()
-    snapp = state[_SNP:_SETTLE_T].copy()
+    snapb = np.empty(3)
+    snapp = np.empty(9)
     settle_time = state[_SETTLE_T]
+    # the state's arrays copied out by loops (a slice copy costs numba ~0.5 s of compile)
+    for i in range(m):
+        s1[i] = state[_S1 + i]
+        s2[i] = state[_S2 + i]
+        y[i] = state[_Y + i]
+        snap1[i] = state[_SN1 + i]
+        snap2[i] = state[_SN2 + i]
+        snapy[i] = state[_SNY + i]
+    for i in range(3):
+        b[i] = state[_BS + i]
+        rg[i] = state[_RG + i]
+        rs[i] = state[_RS + i]
+        ra[i] = state[_RA + i]
+        rsa[i] = state[_RSA + i]
+        rd[i] = state[_RD + i]
+        snapb[i] = state[_SNB + i]
+    for i in range(9):
+        snapp[i] = state[_SNP + i]
     xin = np.empty(m)
-    r0 = np.zeros(3)
     H = np.zeros((3, 3))
     e = np.zeros(3)
     w = np.zeros(3)
@@ -419,9 +437,10 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
         off_g = dist > 0 and nrd - g_ref > h * dist and abs(wz) > h * coef[_TURN]
         out_turn[k] = off_g
         if off_g and dist_time == 0.0:  # the low-pass and bias as they were when it left g
-            snap1[:] = s1
-            snap2[:] = s2
-            snapy[:] = y
+            for i in range(m):
+                snap1[i] = s1[i]
+                snap2[i] = s2[i]
+                snapy[i] = y[i]
             for i in range(3):
                 snapb[i] = b[i]
                 for j in range(3):
@@ -435,9 +454,10 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
             dist_time = 0.0
         disturbed = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
         if disturbed and not was:  # confirmed: take back what the low-pass (and the bias
-            s1[:] = snap1            # from the turn's correction) took in since
-            s2[:] = snap2
-            y[:] = snapy
+            for i in range(m):  # from the turn's correction) took in since
+                s1[i] = snap1[i]
+                s2[i] = snap2[i]
+                y[i] = snapy[i]
             if estimate:
                 for i in range(3):
                     b[i] = snapb[i]
@@ -462,12 +482,12 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
             if not disturbed:  # the low-pass takes in the sample
                 xin[0], xin[1], xin[2] = _rot(gw, gx, gy, gz, sx, sy, sz)
                 ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
-                for j in range(3):
-                    e[:] = 0.0
-                    e[j] = 1.0
-                    r0[0], r0[1], r0[2] = _rot(ow, ox, oy, oz, e[0], e[1], e[2])
-                    for i in range(3):
-                        xin[3 + 3 * i + j] = r0[i]
+                for j in range(3):  # the columns of R: the unit vectors rotated
+                    ux = 1.0 if j == 0 else 0.0
+                    uy = 1.0 if j == 1 else 0.0
+                    uz = 1.0 if j == 2 else 0.0
+                    r0, r1, r2 = _rot(ow, ox, oy, oz, ux, uy, uz)
+                    xin[3 + j], xin[6 + j], xin[9 + j] = r0, r1, r2
                 for i in range(2):
                     xin[12 + i] = xin[3 + 3 * i] * b[0] + xin[4 + 3 * i] * b[1] \
                         + xin[5 + 3 * i] * b[2]
@@ -503,9 +523,9 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                     P[i, i] += coef[_V] * dt + p_extra[k]
             update = False
             if at_rest:
-                H[:, :] = 0.0
                 for i in range(3):
-                    H[i, i] = 1.0
+                    for j in range(3):
+                        H[i, j] = 1.0 if i == j else 0.0
                     e[i] = rg[i] - b[i]
                     w[i] = coef[_W_REST]
                 update = True
@@ -559,29 +579,32 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                 out_p[k, i] = P[i, i]
     state[_QG], state[_QG + 1], state[_QG + 2], state[_QG + 3] = gw, gx, gy, gz
     state[_QC], state[_QC + 1], state[_QC + 2], state[_QC + 3] = cw, cx, cy, cz
-    state[_BS:_PS] = b
     for i in range(3):
         for j in range(3):
             state[_PS + 3 * i + j] = P[i, j]
-    state[_S1:_S2] = s1
-    state[_S2:_Y] = s2
-    state[_Y:_SN1] = y
-    state[_SN1:_SN2] = snap1
-    state[_SN2:_SNY] = snap2
-    state[_SNY:_RG] = snapy
-    state[_RG:_RS] = rg
-    state[_RS:_RA] = rs
-    state[_RA:_RSA] = ra
-    state[_RSA:_RD] = rsa
-    state[_RD:_REST_T] = rd
+    for i in range(m):
+        state[_S1 + i] = s1[i]
+        state[_S2 + i] = s2[i]
+        state[_Y + i] = y[i]
+        state[_SN1 + i] = snap1[i]
+        state[_SN2 + i] = snap2[i]
+        state[_SNY + i] = snapy[i]
+    for i in range(3):
+        state[_BS + i] = b[i]
+        state[_RG + i] = rg[i]
+        state[_RS + i] = rs[i]
+        state[_RA + i] = ra[i]
+        state[_RSA + i] = rsa[i]
+        state[_RD + i] = rd[i]
+        state[_SNB + i] = snapb[i]
     state[_REST_T] = rest_time
     state[_STEADY_T] = steady_time
     state[_DIST_T] = dist_time
     state[_CALM_T] = calm_time
     state[_WZ] = wz
     state[_GREF] = g_ref
-    state[_SNB:_SNP] = snapb
-    state[_SNP:_SETTLE_T] = snapp
+    for i in range(9):
+        state[_SNP + i] = snapp[i]
     state[_SETTLE_T] = settle_time
     if n > 0:
         state[_TPREV] = t[n - 1]
