@@ -225,3 +225,32 @@ def test_a_csv_with_time_in_milliseconds_is_refused(tmp_path, flight_session):
         assert_one_line_error(run_cli(cmd, ms, check=False), "seconds", "milliseconds",
                               "divide it by 1000")
     assert json.loads(run_cli("info", csv, "--json").stdout)["rate_hz"] > 100
+
+
+def test_another_boards_calibration_is_warned(tmp_path):
+    """sample_logs/flight.mcap (seed 4) with its own board calibrated (the same seed simulates
+    the same unit): its still bias after --calibration is a fraction of a deg/s, no warning;
+    with another board's calibration (sample_logs/multi_position.mcap, seed 2) ≈ 10 deg/s is
+    left and warned, for the methods that remove the pre-flight bias and for those that do
+    not. (A board whose bias happens to lie within 5 deg/s of this one's is not caught.)"""
+    flight = ROOT_SAMPLES / "flight.mcap"
+    own, other = tmp_path / "own.json", tmp_path / "other.json"
+    mp = tmp_path / "mp4.mcap"
+    simulate(SimSettings(scenario="multi-position", seed=4, poses=26,
+                         samples_per_pose=400)).write(mp)
+    run_cli("calibrate", mp, "-o", own)
+    run_cli("calibrate", ROOT_SAMPLES / "multi_position.mcap", "-o", other)
+    for method in ("complementary", "vqf", "smoother"):
+        ok = json.loads(run_cli("fuse", flight, "--method", method, "--calibration", own,
+                                "--json").stdout)
+        assert ok["warnings"] == [], (method, ok["warnings"])
+        proc = run_cli("fuse", flight, "--method", method, "--calibration", other, "--json")
+        w = json.loads(proc.stdout)["warnings"]
+        assert len(w) == 1 and "another board's" in w[0] and "10.3 deg/s" in w[0], (method, w)
+        assert "another board's" in proc.stderr
+    from imucal.io.calibration_file import apply_calibration, read_calibration
+
+    d = load_imu(flight)
+    r = fuse(apply_calibration(d, read_calibration(own)), fuse_settings("complementary"))
+    left = [n for n in r.notes if "pre-flight gyro bias removed" in n][0]
+    assert max(abs(float(x)) for x in left.split("[")[1].split("]")[0].split(",")) < 1.0, left

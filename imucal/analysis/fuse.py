@@ -67,7 +67,31 @@ class FuseResult:
         return np.degrees(r), np.degrees(p), np.degrees(np.unwrap(y))
 
 
-def _bias0(data: ImuData, initial: bool, notes: list[str]) -> np.ndarray:
+CALIBRATED_BIAS_LIMIT_DPS = 5.0
+"""The largest still gyro bias a calibrated MPU-6050 plausibly shows, deg/s: its bias moves by
+about 1 deg/s from one power-up to the next and by at most ≈ 0.3 deg/s per °C away from the
+calibration's temperature (datasheet: ZRO variation ±20 deg/s over −40…85 °C), so 5 deg/s
+allows a board ≈ 10 °C off; an uncalibrated board's own bias is up to ±20 deg/s (datasheet
+initial ZRO tolerance), so another board's calibration typically leaves ≈ 10 deg/s or more."""
+
+
+def calibrated_bias_warning(data: ImuData, bias: np.ndarray) -> str | None:
+    """A warning when ``data`` has a calibration applied (``--calibration``) and its still
+    gyro bias ``bias`` (rad/s) is still beyond :data:`CALIBRATED_BIAS_LIMIT_DPS` on some
+    axis: the calibration is probably another board's (or an old one)."""
+    from imucal.io.calibration_file import CALIBRATION_APPLIED
+
+    worst = float(np.degrees(np.abs(bias)).max())
+    if CALIBRATION_APPLIED not in data.notes or worst <= CALIBRATED_BIAS_LIMIT_DPS:
+        return None
+    return (f"after --calibration the still gyro bias is still {worst:.1f} deg/s (a calibrated "
+            f"MPU-6050 keeps within ≈ {CALIBRATED_BIAS_LIMIT_DPS:g} deg/s): the calibration "
+            "file is probably another board's, or this board's from long ago; calibrate this "
+            "board (imucal calibrate) and give that file")
+
+
+def _bias0(data: ImuData, initial: bool, notes: list[str],
+           warnings: list[str] | None = None) -> np.ndarray:
     if not initial:
         return np.zeros(3)
     b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
@@ -75,6 +99,9 @@ def _bias0(data: ImuData, initial: bool, notes: list[str]) -> np.ndarray:
         notes.append("the recording does not start still: no pre-flight gyro bias removed")
         return np.zeros(3)
     notes.append(f"pre-flight gyro bias removed: {np.round(np.degrees(b), 4).tolist()} deg/s")
+    w = calibrated_bias_warning(data, b)
+    if w and warnings is not None:
+        warnings.append(w)
     return b
 
 
@@ -116,18 +143,20 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
             notes: list[str]) -> FuseResult:
     """The accelerometer, gyro and complementary methods."""
     g, a, t, fs = data.gyro, data.accel, data.t, data.rate_hz
+    warnings: list[str] = []
     if isinstance(s, AccelFuse):
         return FuseResult("accel", tilt_quaternion(a), None, notes)
     if isinstance(s, GyroFuse):
-        b = _bias0(data, s.initial_bias, notes)
+        b = _bias0(data, s.initial_bias, notes, warnings)
         q0 = initial_attitude(a, fs)
         q = euler_kinematics(g - b, t, q0) if s.kinematics == "euler" else strapdown(g - b, t, q0)
-        return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes)
-    b = _bias0(data, s.initial_bias, notes)
+        return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes, warnings=warnings)
+    b = _bias0(data, s.initial_bias, notes, warnings)
     k = s.gain_at(fs)
     if s.time_constant_s is not None:
         notes.append(f"T = {s.time_constant_s:g} s is K = {k:.6g} at {fs:g} Hz")
-    return FuseResult("complementary", complementary(g - b, a, t, k), None, notes)
+    return FuseResult("complementary", complementary(g - b, a, t, k), None, notes,
+                      warnings=warnings)
 
 
 def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
@@ -148,25 +177,39 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
     if isinstance(s, (AccelFuse, GyroFuse, ComplementaryFuse)):
         with plain_below(plain_rows):
             return _simple(data, s, notes)
+    warnings: list[str] = []
     if isinstance(s, CompensationFuse):
-        b = _bias0(data, s.initial_bias, notes)
+        b = _bias0(data, s.initial_bias, notes, warnings)
         f = compensation if s.form == "vector" else compensation_euler
         return FuseResult("compensation", f(g - b, a, t, fs, s.order, s.time_constant_s), None,
-                          notes)
+                          notes, warnings=warnings)
     if isinstance(s, QuaternionFuse):
         b0, b0_sigma = _alignment_bias(data, notes)
         r = run_quaternion_filter(g, a, t, initial_attitude(a, fs),
                                   QuaternionFilterSettings(tau_s=s.tau_s), b0=b0,
                                   b0_sigma=b0_sigma, temp=data.temp)
-        return FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma)
+        return FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
+                          _calibration_check(data))
     if isinstance(s, VqfFuse):
-        b = _bias0(data, s.initial_bias, notes)
+        b = _bias0(data, s.initial_bias, notes, warnings)
         q, bq = vqf_attitude(g - b, a, t, offline=s.offline)
-        warnings = _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
+        warnings += _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
         return FuseResult(s.method, q, bq + b, notes, warnings=warnings)
     q, bq, sigma = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau_s), with_sigma=True,
                           temp=data.temp)
-    return FuseResult("smoother", q, bq, notes, sigma)
+    return FuseResult("smoother", q, bq, notes, sigma, _calibration_check(data))
+
+
+def _calibration_check(data: ImuData) -> list[str]:
+    """:func:`calibrated_bias_warning` for the methods that remove no pre-flight bias: the
+    still start's bias (when the data are calibrated and start still)."""
+    from imucal.io.calibration_file import CALIBRATION_APPLIED
+
+    if CALIBRATION_APPLIED not in data.notes:
+        return []
+    b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
+    w = None if b is None else calibrated_bias_warning(data, b)
+    return [w] if w else []
 
 
 # ------------------------------------------------------------------------------ evaluation

@@ -413,10 +413,14 @@ def temperature_warning(data: ImuData, cal: Calibration) -> str | None:
     return None
 
 
+CALIBRATION_APPLIED = "calibration applied"
+"""The note :func:`apply_calibration` adds to the data's notes (analyses check for it)."""
+
+
 def apply_calibration(data: ImuData, cal: Calibration) -> ImuData:
     """A copy of ``data`` with the calibration applied to both sensors, the temperature model
     (when the file has one) per sample from the sample's temperature."""
-    notes = [*data.notes, "calibration applied"]
+    notes = [*data.notes, CALIBRATION_APPLIED]
     temp = data.temp if cal.temperature is not None else None
     if temp is not None and not np.any(np.isfinite(temp)):
         temp = None
