@@ -56,6 +56,8 @@ def test_a_damaged_only_chunk_of_samples_is_named_not_an_empty_session(tmp_path)
         assert_one_line_error(proc)
         assert "holds no samples" not in proc.stderr, proc.stderr
         assert "damaged" in proc.stderr and "no sample could be recovered" in proc.stderr
+    info = json.loads(run_cli("info", bad, "--json").stdout)
+    assert info["samples"] == 0 and info["dropped"] == 500 and info["lost_before"] == 500
 
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"

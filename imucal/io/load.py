@@ -74,8 +74,10 @@ def no_samples_reason(session: Session, path: Path) -> str:
     if session.truncated:
         from imucal.session.reader import truncation_reason
 
+        lost = (f"all {session.dropped:,} samples were in damaged chunks" if session.dropped
+                else "every chunk of samples is damaged or missing")
         return (f"{path.name}: {truncation_reason(session)}: no sample could be recovered "
-                "(every chunk of samples is damaged or missing), so nothing can be analysed")
+                f"({lost}), so nothing can be analysed")
     return f"{path.name}: the session holds no samples"
 
 

@@ -822,10 +822,12 @@ def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]]) ->
         r.notes.append(f"the {ss.REPAIR_METADATA} record is damaged: its counts were ignored")
         before = after = 0
     sink = r.fixed[cid][1]
+    count = r.capacity.get(cid) if r.counts_verified else None
+    if r.damaged and sink.n == 0 and count:
+        return before + count, after  # every sample was in the damaged chunks
     if not r.damaged or sink.first_seq is None or sink.last_seq is None:
         return before, after
     first, last = sink.first_seq, sink.last_seq
-    count = r.capacity.get(cid) if r.counts_verified else None
     if last - first + 1 < sink.n or (count is not None and last >= count):
         return before, after  # sequence numbers that do not count the messages: not used
     before += first
