@@ -376,9 +376,9 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     for i in range(9):
         snapp[i] = state[_SNP + i]
     xin = np.empty(m)
-    H = np.zeros((3, 3))
-    e = np.zeros(3)
-    w = np.zeros(3)
+    H = np.empty((3, 3))  # H, e, w: set whole by each update before use
+    e = np.empty(3)
+    w = np.empty(3)
     S = np.empty((3, 3))
     Si = np.empty((3, 3))
     PHt = np.empty((3, 3))
@@ -507,7 +507,8 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
             ne = math.sqrt(ex * ex + ey * ey + ez * ez)
             if ne > 0:
                 ex, ey, ez = ex / ne, ey / ne, ez / ne
-                qw_ = math.sqrt(max((ez + 1.0) * 0.5, 0.0))
+                qw_ = (ez + 1.0) * 0.5  # max(…, 0.0) written out: faster to compile
+                qw_ = math.sqrt(0.0 if 0.0 > qw_ else qw_)
                 if qw_ > 1e-6:
                     hx, hy = 0.5 * ey / qw_, -0.5 * ex / qw_  # rotation taking e to z
                     c0, c1 = 2.0 * hx, 2.0 * hy
@@ -540,8 +541,10 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                 e[1] = -c1 / dt + y[13] - hb1
                 e[2] = -hb2
                 w[0], w[1], w[2] = coef[_W_MOTION], coef[_W_MOTION], coef[_W_VERT]
-                for i in range(3):
-                    e[i] = min(max(e[i], -coef[_CLIP]), coef[_CLIP])
+                clip = coef[_CLIP]
+                for i in range(3):  # min(max(e, −clip), clip) written out
+                    ei = -clip if -clip > e[i] else e[i]
+                    e[i] = clip if clip < ei else ei
                 update = True
             if update:  # K = P·Hᵀ·(H·P·Hᵀ + W)⁻¹, b += K·e, P −= K·H·P
                 for i in range(3):
