@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
@@ -14,6 +15,9 @@ from imucal.session import records as mcap_records
 from imucal.session import schema as ss
 from imucal.session.model import Session
 from imucal.session.reader import read_session
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def is_session_file(path: Path) -> bool:
@@ -154,7 +158,7 @@ def beyond_limits(values, limit: float):
         return ~(np.abs(v) <= limit).all(axis=-1)
 
 
-def impossible_log_samples(accel, gyro, temp=None) -> dict[str, object]:
+def impossible_log_samples(accel, gyro, temp=None) -> dict[str, np.ndarray]:
     """Masks of the flight-log samples whose values no IMU measures (``accel``, ``gyro``,
     ``temp``: not finite or beyond LOG_ACCEL_LIMIT_G / LOG_GYRO_LIMIT_DPS / LOG_TEMP_LIMITS_C)."""
     import numpy as np

@@ -367,7 +367,7 @@ def _clean(log: LogImu, t: np.ndarray) -> np.ndarray:
     )
 
     label = log.source.label
-    if placeholder_temperature(log.temp):
+    if log.temp is not None and placeholder_temperature(log.temp):
         what = "NaN" if np.isnan(log.temp[0]) else "exactly 0.0 °C"
         log.notes.append(f"{label}: the temperature is {what} on every sample (a placeholder "
                          "the driver never filled): taken as no temperature")
