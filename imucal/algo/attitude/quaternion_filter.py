@@ -245,6 +245,51 @@ def _inv3(m, out):
     out[2, 0], out[2, 1], out[2, 2] = c02 / det, (b * c - a * e) / det, (a * d - b * b) / det
 
 
+@njit(cache=True, nogil=True)
+def _gate_d2(P, gate_var, rg, b, S, Si):
+    """(rg − b)ᵀ·(P + gate_var·I)⁻¹·(rg − b), the rest gate's χ² (S, Si: scratch 3×3); apart
+    from :func:`_run` so that each compiles faster (numba's passes grow faster than the code)."""
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = P[i, j]
+        S[i, i] += gate_var
+    _inv3(S, Si)
+    d2 = 0.0
+    for i in range(3):
+        for j in range(3):
+            d2 += (rg[i] - b[i]) * Si[i, j] * (rg[j] - b[j])
+    return d2
+
+
+@njit(cache=True, nogil=True)
+def _kalman_update(P, H, e, w, b, S, Si, PHt, K, HP):
+    """In place: K = P·Hᵀ·(H·P·Hᵀ + diag w)⁻¹, b += K·e, P ← sym(P − K·H·P) (S, Si, PHt, K,
+    HP: scratch 3×3)."""
+    for i in range(3):
+        for j in range(3):
+            PHt[i, j] = P[i, 0] * H[j, 0] + P[i, 1] * H[j, 1] + P[i, 2] * H[j, 2]
+            HP[i, j] = H[i, 0] * P[0, j] + H[i, 1] * P[1, j] + H[i, 2] * P[2, j]
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = H[i, 0] * PHt[0, j] + H[i, 1] * PHt[1, j] \
+                + H[i, 2] * PHt[2, j]
+        S[i, i] += w[i]
+    _inv3(S, Si)
+    for i in range(3):
+        for j in range(3):
+            K[i, j] = PHt[i, 0] * Si[0, j] + PHt[i, 1] * Si[1, j] \
+                + PHt[i, 2] * Si[2, j]
+    for i in range(3):
+        b[i] += K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = P[i, j] - (K[i, 0] * HP[0, j] + K[i, 1] * HP[1, j]
+                                 + K[i, 2] * HP[2, j])
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = 0.5 * (S[i, j] + S[j, i])
+
+
 N_LP = 14
 """Low-pass channels of the filter: the accelerometer in frame I (3), R (9) and R·b (2)."""
 # the state, one array, so that the loop can run over a whole recording (run_quaternion_filter)
@@ -414,15 +459,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
             # still, not turning (whatever the rest gate says): gravity's norm
             g_ref = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         if steady and estimate:  # χ² gate: the rest rate must be the bias, not a slow turn
-            for i in range(3):
-                for j in range(3):
-                    S[i, j] = P[i, j]
-                S[i, i] += coef[_GATE_VAR]
-            _inv3(S, Si)
-            d2 = 0.0
-            for i in range(3):
-                for j in range(3):
-                    d2 += (rg[i] - b[i]) * Si[i, j] * (rg[j] - b[j])
+            d2 = _gate_d2(P, coef[_GATE_VAR], rg, b, S, Si)
             steady = d2 < coef[_GATE2]
         rest_time = rest_time + dt if steady else 0.0
         at_rest = rest_time >= coef[_REST_MIN]
@@ -547,29 +584,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                     e[i] = clip if clip < ei else ei
                 update = True
             if update:  # K = P·Hᵀ·(H·P·Hᵀ + W)⁻¹, b += K·e, P −= K·H·P
-                for i in range(3):
-                    for j in range(3):
-                        PHt[i, j] = P[i, 0] * H[j, 0] + P[i, 1] * H[j, 1] + P[i, 2] * H[j, 2]
-                        HP[i, j] = H[i, 0] * P[0, j] + H[i, 1] * P[1, j] + H[i, 2] * P[2, j]
-                for i in range(3):
-                    for j in range(3):
-                        S[i, j] = H[i, 0] * PHt[0, j] + H[i, 1] * PHt[1, j] \
-                            + H[i, 2] * PHt[2, j]
-                    S[i, i] += w[i]
-                _inv3(S, Si)
-                for i in range(3):
-                    for j in range(3):
-                        K[i, j] = PHt[i, 0] * Si[0, j] + PHt[i, 1] * Si[1, j] \
-                            + PHt[i, 2] * Si[2, j]
-                for i in range(3):
-                    b[i] += K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
-                for i in range(3):
-                    for j in range(3):
-                        S[i, j] = P[i, j] - (K[i, 0] * HP[0, j] + K[i, 1] * HP[1, j]
-                                             + K[i, 2] * HP[2, j])
-                for i in range(3):
-                    for j in range(3):
-                        P[i, j] = 0.5 * (S[i, j] + S[j, i])
+                _kalman_update(P, H, e, w, b, S, Si, PHt, K, HP)
         ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
         if estimate and 0.0 < dist_time < coef[_DIST_MIN]:  # a turn pending: as before it
