@@ -412,20 +412,27 @@ class _Reader:
         codecs, the CRC and numpy drop the GIL), then wait for the main thread to place its runs
         in the output and copy them there. ``job.items`` is None when the chunk defines schemas
         or channels and must be walked in order on the main thread."""
-        try:
-            job.data = self.decompress_chunk(body, length)
-            job.items = parse_chunk_records(job.data, specs)
-        except BaseException as exc:  # handed to the main thread, which judges it
-            job.error = exc
+        self.run_group([(job, body, length)], specs)
+
+    def run_group(self, group: list[tuple[_ChunkJob, int, int]], specs: ChannelSpecs) -> None:
+        """:meth:`run_chunk` for consecutive chunks in one worker task: each is parsed (and its
+        ``parsed`` set) before the first waits for its rows, so small chunks (a second each,
+        docs/session-format.md) cost no thread hand-off apiece — each hand-off can wait for the
+        GIL, which made 2048-sample chunks load 4x as long as 16384-sample ones."""
+        for job, body, length in group:
+            try:
+                job.data = self.decompress_chunk(body, length)
+                job.items = parse_chunk_records(job.data, specs)
+            except BaseException as exc:  # handed to the main thread, which judges it
+                job.error = exc
             job.parsed.set()
-            return
-        job.parsed.set()
-        if job.items is None:
-            return
-        job.ready.wait()
-        for (_cid, run), target in zip(job.items, job.targets, strict=False):  # [] on error
-            if target is not None:
-                target[0].copy(run, target[1])
+        group[-1][0].ready.wait()  # the main thread releases the chunks in order (all of them
+        for job, _body, _length in group:  # on an error), so the last one's release is all's
+            if job.items is None or job.error is not None:
+                continue
+            for (_cid, run), target in zip(job.items, job.targets, strict=False):  # [] on error
+                if target is not None:
+                    target[0].copy(run, target[1])
 
     def decompress_chunk(self, body: int, length: int) -> bytes:
         ch = mr.parse_chunk(memoryview(self.buf.read(body, length)))  # no copy of the data
@@ -506,18 +513,31 @@ class _Reader:
         copying: deque[Future] = deque()
         next_chunk = 0
         done_chunk = 0
+        sizes = (self.chunk_sizes if len(self.chunk_sizes) == len(chunks)
+                 else [_GROUP_BYTES] * len(chunks))
+        group_ends: deque[int] = deque()
+        """The chunk after each group submitted and not yet placed in full."""
         with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
             try:
                 for op, body, length in items:
                     pos = body - _HEAD
                     try:
                         if op == mr.OP_CHUNK:
-                            while next_chunk < len(chunks) and next_chunk < done_chunk + _AHEAD:
-                                b, n = chunks[next_chunk]
-                                job = _ChunkJob()
-                                jobs[next_chunk] = (job, pool.submit(self.run_chunk, job, b, n,
-                                                                     self.specs()))
-                                next_chunk += 1
+                            while group_ends and group_ends[0] <= done_chunk:
+                                group_ends.popleft()
+                            while next_chunk < len(chunks) and len(group_ends) < _AHEAD:
+                                group: list[tuple[_ChunkJob, int, int]] = []
+                                group_bytes = 0
+                                while next_chunk < len(chunks) and (
+                                        not group or group_bytes < _GROUP_BYTES):
+                                    b, n = chunks[next_chunk]
+                                    group.append((_ChunkJob(), b, n))
+                                    group_bytes += sizes[next_chunk]
+                                    next_chunk += 1
+                                group_ends.append(next_chunk)
+                                future = pool.submit(self.run_group, group, self.specs())
+                                for j, (job, _b, _n) in enumerate(group):
+                                    jobs[next_chunk - len(group) + j] = (job, future)
                             job, future = jobs.pop(done_chunk)
                             done_chunk += 1
                             job.parsed.wait()
@@ -555,6 +575,7 @@ class _Reader:
             finally:  # on an error, no worker may stay waiting for its rows
                 for job, future in jobs.values():
                     future.cancel()
+                    job.release([])
                     job.release([])
 
     # ------------------------------------------------------------------ the verdict
@@ -598,7 +619,10 @@ decompressed its chunk waits (idle) for the main thread to give it its output ro
 keeps both cores decompressing meanwhile (best of interleaved loads of 4 M samples, busy
 machine: 0.13–0.14 s with 3 workers, 0.18–0.20 s with 2, 0.17 s with 4)."""
 _AHEAD = 4
-"""Chunks decompressed ahead of the one being placed (bounds the memory in flight)."""
+"""Groups of chunks decompressed ahead of the one being placed (bounds the memory in flight)."""
+_GROUP_BYTES = 1 << 19
+"""A worker task takes consecutive chunks until they hold this many decompressed bytes (a
+16384-sample chunk alone, or five of 2048): see :meth:`_Reader.run_group`."""
 
 
 class _Corrupt(Exception):

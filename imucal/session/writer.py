@@ -32,10 +32,11 @@ DEFAULT_CHUNK_S = 1.0
 flushes make them), but at least :data:`MIN_CHUNK_SAMPLES`: a flipped bit fails one chunk's CRC,
 so it costs a chunk, not the recording (docs/session-format.md, "Layout and robustness")."""
 MIN_CHUNK_SAMPLES = 2048
-"""Each chunk costs the reader a hand-off between threads and a few numpy calls (~0.1-0.25 ms on
-the busy 2-core machine): loading 4 M samples at 1 kHz took ~2.5x as long in 1000-sample chunks
-as in 16384-sample ones, ~1.2x in 2048-sample ones (bench/bench_store.py's session, medians of
-interleaved loads), so a chunk is never shorter than this."""
+"""Each chunk costs the reader a few numpy calls and GIL hand-offs between its threads: loading
+bench/bench_store.py's 4 M samples at 1 kHz took 4.6x as long in 1000-sample chunks as in
+16384-sample ones, and in 2048-sample ones 4x, 2.2-2.6x since the reader hands consecutive small
+chunks to one worker task (best of interleaved loads, load average 2), so a chunk is never
+shorter than this. Raising it trades damage for load time."""
 
 
 def chunk_samples_for(rate_hz: float) -> int:
