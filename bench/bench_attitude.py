@@ -34,6 +34,7 @@ from imucal.analysis.fuse import fuse, inclination_rmse_deg
 from imucal.analysis.fuse_settings import fuse_settings
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
+from imucal.sim.truth import calibrated_with_truth
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad"
 IMUCAL = {
@@ -250,26 +251,6 @@ def broad_bias_yaw() -> None:
     _print_rows("BROAD: inclination RMSE over movement, yaw drift, bias error", rows)
 
 
-def _calibrated_sim(path: Path, offset_dps: float = 0.3):
-    """A simulated session calibrated with its true errors, the gyro bias left off by
-    ``offset_dps`` on every axis (a realistic residual), and the bias truth over time."""
-    from scipy.ndimage import uniform_filter1d
-
-    from imucal.io.calibration_file import Calibration, apply_calibration
-    from imucal.io.load import load_imu
-
-    d0 = load_imu(path)
-    tp = d0.truth_params
-    off = np.radians(offset_dps) * np.ones(3)
-    m = np.array(tp["gyro_calibration"]["matrix"])
-    d = apply_calibration(d0, Calibration(
-        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
-        np.array(tp["gyro_bias"]) + off, m, 9.81))
-    temp = uniform_filter1d(d0.temp, max(1, int(5 * d0.rate_hz)), mode="nearest")
-    truth = (np.array(tp["gyro_tempco"])[None] * (temp - tp["temp_ref_c"])[:, None] - off) @ m.T
-    return d, truth
-
-
 def simulated(seeds: list[int]) -> None:
     import tempfile
 
@@ -284,7 +265,7 @@ def simulated(seeds: list[int]) -> None:
         for name, st in cases:
             p = Path(tmp) / "s.mcap"
             simulate(st).write(p)
-            d, truth = _calibrated_sim(p)
+            d, truth = calibrated_with_truth(p)
             rows.append((name, _row(d, d.truth_q, truth)))
     _print_rows("simulated flights (calibrated, gyro bias 0.3 deg/s off): inclination RMSE, "
                 "yaw drift, bias error", rows)
@@ -303,7 +284,7 @@ def sweep_bench() -> None:
         for seed in (1, 2, 3):
             p = Path(tmp) / "f.mcap"
             simulate(SimSettings(scenario="flight", seed=seed)).write(p)
-            d, _ = _calibrated_sim(p, 0.0)
+            d, _ = calibrated_with_truth(p, 0.0)
             old = sweep(d, "complementary", parse_range("0:1:0.05"), d.truth_q)
             t0 = time.perf_counter()
             new = sweep(d, "complementary", None, d.truth_q)
@@ -341,7 +322,7 @@ def preflight_curves(seeds: list[int]) -> None:
                 p = Path(tmp) / "g.mcap"
                 simulate(SimSettings(scenario="preflight", seed=seed, duration_s=125.0,
                                      vibration_g=vib)).write(p)
-                d, truth = _calibrated_sim(p, 1.0)
+                d, truth = calibrated_with_truth(p, 1.0)
                 q0 = initial_attitude(d.accel, d.rate_hz)
                 q, dd = preflight_loop(d.gyro, d.accel, d.t, q0)
                 est = {"loop": sensor_drift(q, dd), "mean": running_mean(d.gyro),

@@ -21,6 +21,7 @@ from imucal.analysis.fuse import fuse, inclination_rmse_deg
 from imucal.analysis.fuse_settings import fuse_settings
 from imucal.io.load import load_imu
 from imucal.sim.simulator import SimSettings, simulate
+from imucal.sim.truth import calibrated_with_truth
 
 BOUNDS_DEG = {"accel": 10.0, "gyro": 5.0, "complementary": 8.0, "compensation": 3.5,
               "quaternion": 4.0, "smoother": 3.0}
@@ -478,26 +479,6 @@ def test_preflight_refuses_a_flight(flight_session):
     assert_one_line_error(r, "standing still")
 
 
-def _calibrated_with_truth(path, offset_dps: float = 0.3):
-    """A simulated session calibrated with its true errors but the gyro bias left
-    ``offset_dps`` off on every axis, and the residual bias' truth over time (its drawn
-    temperature coefficient at the sensor's temperature, 5 s mean) — as bench_attitude.py."""
-    from scipy.ndimage import uniform_filter1d
-
-    from imucal.io.calibration_file import Calibration, apply_calibration
-
-    d0 = load_imu(path)
-    tp = d0.truth_params
-    off = np.radians(offset_dps) * np.ones(3)
-    m = np.array(tp["gyro_calibration"]["matrix"])
-    d = apply_calibration(d0, Calibration(
-        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
-        np.array(tp["gyro_bias"]) + off, m, 9.81))
-    temp = uniform_filter1d(d0.temp, int(5 * d0.rate_hz), mode="nearest")
-    truth = (np.array(tp["gyro_tempco"])[None] * (temp - tp["temp_ref_c"])[:, None] - off) @ m.T
-    return d, truth
-
-
 def _yaw_drift_deg(q, q_true):
     e = quat.multiply(q, quat.conjugate(q_true))
     y = np.degrees(np.unwrap(quat.to_euler(e)[2]))
@@ -515,7 +496,7 @@ def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
     offline VQF, yaw drift of the quaternion filter ≤ VQF's."""
     p = tmp_path / "drone.mcap"
     simulate(SimSettings(scenario="drone", seed=seed, vibration_g=1.5)).write(p)
-    d, truth = _calibrated_with_truth(p)
+    d, truth = calibrated_with_truth(p)
     r = {m: fuse(d, fuse_settings(m)) for m in ("vqf", "vqf-offline", "quaternion", "smoother")}
     late = d.t > 10.0
     for m in ("quaternion", "smoother"):
@@ -538,7 +519,7 @@ def test_flight_bias_and_smoother_against_offline_vqf(tmp_path, seed):
     bench_attitude.py prints it.)"""
     p = tmp_path / "flight.mcap"
     simulate(SimSettings(scenario="flight", seed=seed)).write(p)
-    d, truth = _calibrated_with_truth(p)
+    d, truth = calibrated_with_truth(p)
     r = {m: fuse(d, fuse_settings(m)) for m in ("vqf", "vqf-offline", "quaternion", "smoother")}
     late = d.t > 10.0
     for m in ("quaternion", "smoother"):
@@ -568,23 +549,13 @@ def test_smoother_bias_where_the_backward_pass_starts_in_motion(tmp_path):
     warming sensor): the combined bias within 1.5 mrad/s after the first 10 s (it was 2.3 with
     the backward pass's start learnt as bias), and the heading within 2.5° (it was 7.0; offline
     VQF's is 1.4)."""
-    from scipy.ndimage import uniform_filter1d
 
     from imucal.algo.attitude.offline_bias import still_start
     from imucal.algo.attitude.smoother import _reverse
-    from imucal.io.calibration_file import Calibration, apply_calibration
 
     p = tmp_path / "f2.mcap"
     simulate(SimSettings(scenario="flight", seed=2)).write(p)
-    d0 = load_imu(p)
-    tp = d0.truth_params
-    off = np.radians(0.3) * np.ones(3)
-    m = np.array(tp["gyro_calibration"]["matrix"])
-    d = apply_calibration(d0, Calibration(
-        np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
-        np.array(tp["gyro_bias"]) + off, m, 9.81))
-    temp = uniform_filter1d(d0.temp, int(5 * d0.rate_hz), mode="nearest")
-    truth = (np.array(tp["gyro_tempco"])[None] * (temp - tp["temp_ref_c"])[:, None] - off) @ m.T
+    d, truth = calibrated_with_truth(p)
     gr, _ = _reverse(d.gyro, d.t)
     assert still_start(gr, d.accel[::-1], d.rate_hz) is None  # the end is in motion
     r = fuse(d, fuse_settings("smoother"))
