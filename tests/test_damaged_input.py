@@ -104,8 +104,10 @@ def test_fuse_and_sweep_json_carry_the_input_warnings(tmp_path):
     ("drift", SAMPLES / "static.mcap", "--kalibr"), ("report", SAMPLES / "static.mcap", "--summary")])
 def test_no_analysis_output_replaces_a_recording(tmp_path, args):
     command, source, option = args
+    ros1 = tmp_path / "r.bag"
+    ros1.write_bytes(b"#ROSBAG V2.0\n" + bytes(64))  # a ROS 1 bag's header
     for recording in (SAMPLES / "static.mcap", FLIGHT / "test.BIN",
-                      FLIGHT / "sample_log_small.ulg"):
+                      FLIGHT / "sample_log_small.ulg", ros1):
         target = tmp_path / f"kept{recording.suffix}"
         target.write_bytes(recording.read_bytes())
         before = target.read_bytes()

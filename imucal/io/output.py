@@ -42,25 +42,30 @@ def same_file(a: str | Path, b: str | Path) -> bool:
     return False
 
 
-RECORDING_MAGIC = {
-    b"\x89MCAP0\r\n": "an MCAP session",
-    b"ULog\x01\x12\x35": "a PX4 ULog",
-    b"\xa3\x95\x80": "an ArduPilot DataFlash log",
+ROS_BAG_MAGIC = {
     b"#ROSBAG V2.0": "a ROS 1 bag",
     b"SQLite format 3\x00": "a ROS 2 bag's database (SQLite)",
 }
-"""The first bytes of the recordings an analysis output must never replace."""
+"""The first bytes of the ROS bag files (a ROS 2 bag in MCAP is an MCAP session)."""
 
 
 def recording_kind(path: str | Path) -> str | None:
-    """What recording the regular file at ``path`` is (from its first bytes), or None."""
+    """What recording the file at ``path`` is, by its content (the readers' own checks), or
+    None: the recordings an analysis output must never replace."""
+    from imucal.io.load import is_session_file
+    from imucal.logs import dataflash, ulog
+
+    path = Path(path)
+    for kind, check in (("an MCAP session", is_session_file), ("a PX4 ULog", ulog.is_ulog),
+                        ("an ArduPilot DataFlash log", dataflash.looks_like_dataflash)):
+        if check(path):
+            return kind
     try:
         with open(path, "rb") as f:
             head = f.read(16)
     except OSError:
         return None
-    return next((kind for magic, kind in RECORDING_MAGIC.items() if head.startswith(magic)),
-                None)
+    return next((kind for magic, kind in ROS_BAG_MAGIC.items() if head.startswith(magic)), None)
 
 
 def check_outputs(outputs: Mapping[str, str | Path | None],
