@@ -21,6 +21,7 @@ from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
 from imucal.algo.gyro_calibration import fit_gyro_rotations, gyro_bias
 from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION as DEFAULT_CALIBRATION
+from imucal.analysis.calibrate_settings import DEFAULT_WINDOW_S
 from imucal.analysis.calibrate_settings import METHODS as METHODS
 from imucal.analysis.calibrate_settings import CalibrationSettings as CalibrationSettings
 from imucal.errors import ImucalError
@@ -152,6 +153,13 @@ def _odd(n: float) -> int:
     return k if k % 2 else k + 1
 
 
+def _moves_after(samples: int, rate_hz: float) -> str:
+    """When the still start ends, in words ("after 1.3 s"; "within its first 0.05 s")."""
+    if samples / rate_hz >= 0.05:
+        return f"after {samples / rate_hz:.1f} s"
+    return "within its first 0.05 s"
+
+
 def _intervals_from_annotations(data: ImuData) -> list[StillInterval]:
     return [StillInterval(p.start, p.stop, data.accel[p.start:p.stop].mean(axis=0), p.label)
             for p in data.poses if p.stop - p.start >= 2]
@@ -239,6 +247,11 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float) -> 
             return Detection(ivs, None, "pose annotations")
     rate = data.rate_hz
     window = _odd(settings.window_s * rate)
+    if window >= data.n:
+        raise ImucalError(
+            f"--window {settings.window_s:g} s is longer than the recording "
+            f"({data.n / rate:.1f} s): the still detector's window must fit inside a hold "
+            f"(default {DEFAULT_WINDOW_S:g} s)")
     vnorm = si.variance_norm(data.accel, window)
     min_len = max(2, int(round(settings.min_still_s * rate)))
     if settings.samples_per_pose:
@@ -260,8 +273,8 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float) -> 
         used = min(start_len, data.n) - 1
         if used < MIN_INIT_S * rate:
             raise ImucalError(
-                f"the recording does not start still: the sensor moves after "
-                f"{max(used, 0) / rate:.1f} s, and the detector needs a still start of at least "
+                f"the recording does not start still: the sensor moves "
+                f"{_moves_after(used, rate)}, and the detector needs a still start of at least "
                 f"{MIN_INIT_S:g} s to learn the noise; keep the sensor still for the first few "
                 "seconds, or set --threshold")
         note = (f"initial still period {used / rate:.1f} s (the sensor moved then; --init "

@@ -64,6 +64,8 @@ HEIGHT_RANGE_M = (-500.0, 9000.0)
 """Heights above the ellipsoid accepted, m: where a sensor is calibrated on the ground (the
 Dead Sea shore to above the highest summits); the normal-gravity formula's height term is
 linear, right to ~1e-5 m/s² there."""
+DEFAULT_WINDOW_S = 0.5
+"""The still detector's default window, s."""
 
 
 def check_latitude(latitude_deg: float) -> None:
@@ -105,7 +107,7 @@ class CalibrationSettings:
     heading_deg: float | None = None
     """Heading of the sensor x axis, clockwise from north: also removes the horizontal Earth
     rate."""
-    window_s: float = 0.5
+    window_s: float = DEFAULT_WINDOW_S
     """Detector window (rounded to an odd number of samples, at least 11); each still
     interval is then grown back to the hold's ends (half a window at most)."""
     init_s: float = 10.0
@@ -157,6 +159,11 @@ class CalibrationSettings:
                            ("min_still_s", "--min-still")):
             if not getattr(self, name) > 0:
                 raise ImucalError(f"{flag} must be positive (seconds)")
+        if self.threshold_m2_per_s4 is None and self.window_s >= self.init_s:
+            raise ImucalError(
+                f"--window {self.window_s:g} s is not shorter than the still start the detector "
+                f"learns its threshold from (--init {self.init_s:g} s): the window must fit "
+                f"inside a hold (default {DEFAULT_WINDOW_S:g} s; holds last 2 s or more)")
         if self.threshold_m2_per_s4 is not None and not self.threshold_m2_per_s4 > 0:
             raise ImucalError("--threshold must be positive ((m/s²)²)")
         if self.samples_per_pose is not None and self.samples_per_pose < 2:

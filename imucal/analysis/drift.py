@@ -247,8 +247,11 @@ def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult
     clip = settings.clip
     segs = data.segments()
     if data.n < 10 * clip.window:
-        raise ImucalError(f"{data.name}: {data.n} samples is too short for drift statistics; "
-                          f"record at least {10 * clip.window} samples (10 windows)")
+        smaller = (f", or give a --window of at most {data.n // 10:,}" if data.n >= 20
+                   else "")
+        raise ImucalError(f"{data.name}: {data.n:,} samples is too short for drift statistics "
+                          f"in windows of {clip.window:,} samples; record at least "
+                          f"{10 * clip.window:,} samples (10 windows){smaller}")
     warnings: list[str] = []
     moved = motion_warning(data)
     if moved:
