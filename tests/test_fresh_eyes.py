@@ -1,6 +1,9 @@
 """The fresh-eyes tester's findings that were left open (wording, consistency of options and
 outputs across commands): each reproduced as a user runs the CLI."""
 
+import json
+
+import pytest
 from conftest import ROOT, assert_one_line_error, run_cli
 
 MULTI = ROOT / "sample_logs" / "multi_position.mcap"
@@ -24,3 +27,36 @@ def test_calibrate_window_longer_than_the_recording_names_the_recording():
 def test_drift_window_too_long_for_the_recording_suggests_a_window_that_fits():
     proc = run_cli("drift", STATIC, "--window", "900000", check=False)
     assert_one_line_error(proc, "17,927 samples is too short", "--window of at most 1,792")
+
+
+def _flipped(tmp_path, byte: int):
+    raw = bytearray(STATIC.read_bytes())
+    raw[byte] ^= 0x01
+    path = tmp_path / f"flip{byte}.mcap"
+    path.write_bytes(bytes(raw))
+    return path
+
+
+@pytest.mark.parametrize(("byte", "needle"), [
+    (8, "damaged header record (record type 0x00, not 0x01)"),
+    (12, "damaged header record (impossible length)"),
+    (3, "damaged magic bytes"),
+])
+def test_a_flipped_bit_in_the_header_or_magic_is_named_as_damage_with_repair(tmp_path, byte,
+                                                                           needle):
+    """A flip at byte 8 (the header record's type) used to read "the file is cut short at byte
+    8; recovered … (8 of 1256218 bytes)", and one in the magic "not an MCAP file"."""
+    path = _flipped(tmp_path, byte)
+    proc = run_cli("info", path, "--json")
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], proc.stderr
+    assert "cut short" not in lines[0] and f"imucal repair {path.name}" in lines[0]
+    info = json.loads(proc.stdout)
+    assert info["samples"] == 17927 and info["recovered_bytes"] > info["file_bytes"] - 4000
+    fixed = tmp_path / "fixed.mcap"
+    run_cli("repair", path, "-o", fixed)
+    again = run_cli("info", fixed, "--json")
+    assert json.loads(again.stdout)["samples"] == 17927 and "imucal repair" not in again.stderr
+    # the damaged session is still a recording: no analysis output replaces it
+    assert_one_line_error(run_cli("export", STATIC, "-o", path, check=False), "session")
+

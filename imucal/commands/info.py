@@ -48,9 +48,10 @@ def info_cmd(
         for note in info["log"]["warnings"]:
             warn(f"{session.name}: {note}")
     elif info.get("truncated"):
-        warn(f"{session.name} is truncated: {info['truncation']}; recovered "
-             f"{info['samples']} samples ({info['recovered_bytes']} of {info['file_bytes']} "
-             f"bytes). `imucal repair` writes a complete copy.")
+        from imucal.session.reader import damage_message
+
+        warn(damage_message(session.name, info["truncation"], info["samples"],
+                            info["recovered_bytes"], info["file_bytes"]))
     if json_out:
         print_json(info)
         return

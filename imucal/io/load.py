@@ -21,9 +21,18 @@ if TYPE_CHECKING:
 
 
 def is_session_file(path: Path) -> bool:
+    """An MCAP file by its opening magic, or by its closing one when the opening is damaged
+    (the reader reads such a file and names the damage)."""
+    magic = mcap_records.MAGIC
     try:
         with open(path, "rb") as f:
-            return f.read(len(mcap_records.MAGIC)) == mcap_records.MAGIC
+            if f.read(len(magic)) == magic:
+                return True
+            size = f.seek(0, 2)
+            if size < 2 * len(magic):
+                return False
+            f.seek(size - len(magic))
+            return f.read(len(magic)) == magic
     except OSError:
         return False
 

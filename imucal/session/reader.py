@@ -167,6 +167,8 @@ def _message_index_ok(head: bytes, length: int) -> bool:
 
 _COMPRESSIONS = ("", "lz4", "zstd")
 _MAX_CHUNK_BYTES = 1 << 32
+_MAX_HEADER_BYTES = 1 << 16
+"""A header record longer than this is damage (a header holds two short strings)."""
 """A chunk declaring more than this (4 GiB) uncompressed is damaged (imucal writes ~1 MB)."""
 
 
@@ -244,9 +246,27 @@ class _Reader:
             self.cut_at = pos
             return items
         op, length = mr._REC_HEAD.unpack_from(buf.read(pos, _HEAD), 0)
-        if op != mr.OP_HEADER or pos + _HEAD + length > limit:
-            self.cut_at = pos
+        allowed = _DATA_OPS
+        after_header = pos + _HEAD + length
+        if op == mr.OP_HEADER and length <= _MAX_HEADER_BYTES and pos + _HEAD + length > limit:
+            self.cut_at = pos  # the file ends inside its header record
             return items
+        if op != mr.OP_HEADER or length > _MAX_HEADER_BYTES:
+            # A damaged header record (a flipped bit in its type or length) is damage, not a
+            # file cut short: the data after it are read as after any damaged record.
+            what = (f"damaged header record (record type 0x{op:02x}, not 0x{mr.OP_HEADER:02x})"
+                    if op != mr.OP_HEADER else "damaged header record (impossible length)")
+            nxt = pos + _HEAD + length
+            if not (length <= _MAX_HEADER_BYTES and nxt + _HEAD <= limit
+                    and buf.read(nxt, 1)[0] in _DATA_OPS):
+                allowed = _AFTER_CHUNKS
+                found = self.resync(pos + 1, limit)
+                if found is None:
+                    self.damaged.append((pos, limit - pos, what))
+                    return items
+                nxt = found
+            self.damaged.append((pos, nxt - pos, what))
+            after_header = nxt
         try:
             _profile, library = mr.parse_header(buf.read(pos + _HEAD, min(length, 4096)))
         except (ValueError, UnicodeDecodeError, struct.error):
@@ -255,8 +275,7 @@ class _Reader:
         # in such a file is damage; after damage, only chunks are believed (a jump into the
         # middle of a damaged chunk must not yield its records as top-level messages).
         strict = library.startswith("imucal")
-        allowed = _DATA_OPS
-        pos += _HEAD + length
+        pos = after_header
         while True:
             if pos + _HEAD > limit:
                 if pos < limit:
@@ -686,7 +705,8 @@ def parse_chunk_records(data: bytes, specs: ChannelSpecs, reader: _Reader | None
     return items
 
 
-def _open_file(path: Path) -> mr.PreadFile:
+def _open_file(path: Path) -> tuple[mr.PreadFile, bool]:
+    """The file, and whether its opening magic is damaged (the closing magic names it MCAP)."""
     if not path.exists():
         raise ImucalError(f"{path}: no such file")
     if path.is_dir():
@@ -696,11 +716,15 @@ def _open_file(path: Path) -> mr.PreadFile:
         raise ImucalError(f"{path}: the file is empty (0 bytes); record a session into it first")
     with open(path, "rb") as f:
         head = f.read(len(mr.MAGIC))
-        if head != mr.MAGIC:
+        tail = b""
+        if head != mr.MAGIC and size >= 2 * len(mr.MAGIC):
+            f.seek(size - len(mr.MAGIC))
+            tail = f.read(len(mr.MAGIC))
+        if head != mr.MAGIC and tail != mr.MAGIC:
             raise ImucalError(
                 f"{path}: not an MCAP file (bad magic); give a session .mcap or a contract .csv"
             )
-    return mr.PreadFile(path)
+    return mr.PreadFile(path), head != mr.MAGIC
 
 
 def read_session(path: str | Path, *, warn: bool = True, verify: bool = True) -> Session:
@@ -713,9 +737,12 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = True) ->
     signature: checking is always on."""
     del verify
     path = Path(path)
-    src = _open_file(path)
+    src, bad_magic = _open_file(path)
     try:
         reader = _Reader(src, path)
+        if bad_magic:  # damage at the very start; the file ends as an MCAP file does
+            reader.damaged.append((0, len(mr.MAGIC), "damaged magic bytes (the file's "
+                                   "first 8 bytes are not MCAP's)"))
         reader.read()
         session = _assemble(reader, path, src.size)
     finally:
@@ -723,14 +750,19 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = True) ->
     if reader.notes and warn:
         warnings.warn(f"{path.name}: {'; '.join(reader.notes)}", ImucalWarning, stacklevel=2)
     if session.truncated and warn:
-        warnings.warn(
-            f"{path.name}: {truncation_reason(session)}; recovered {session.samples} samples "
-            f"({session.recovered_bytes} of {session.file_bytes} bytes). "
-            f"`imucal repair {path.name} -o FIXED.mcap` writes a complete file.",
-            ImucalWarning,
-            stacklevel=2,
-        )
+        warnings.warn(damage_message(path.name, truncation_reason(session), session.samples,
+                                     session.recovered_bytes, session.file_bytes),
+                      ImucalWarning, stacklevel=2)
     return session
+
+
+def damage_message(name: str, reason: str, samples: int, recovered_bytes: int,
+                   file_bytes: int) -> str:
+    """The one line that says a session is damaged or cut short, what was recovered, and the
+    fix (every command's warning, ``info``'s and a ``batch`` failure's)."""
+    return (f"{name}: {reason}; recovered {samples:,} samples ({recovered_bytes:,} of "
+            f"{file_bytes:,} bytes). `imucal repair {name} -o FIXED.mcap` writes a complete "
+            "file.")
 
 
 def truncation_reason(session: Session) -> str:
