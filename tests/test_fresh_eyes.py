@@ -4,7 +4,7 @@ outputs across commands): each reproduced as a user runs the CLI."""
 import json
 
 import pytest
-from conftest import ROOT, assert_one_line_error, run_cli
+from conftest import ROOT, assert_one_line_error, make_session, run_cli
 
 MULTI = ROOT / "sample_logs" / "multi_position.mcap"
 STATIC = ROOT / "sample_logs" / "static.mcap"
@@ -60,3 +60,16 @@ def test_a_flipped_bit_in_the_header_or_magic_is_named_as_damage_with_repair(tmp
     # the damaged session is still a recording: no analysis output replaces it
     assert_one_line_error(run_cli("export", STATIC, "-o", path, check=False), "session")
 
+
+def test_too_few_poses_names_the_same_full_model_count_as_the_model_choice(tmp_path):
+    """It said "the full model 10" where the model choice and --model 9 say "needs 12"."""
+    three = make_session(tmp_path, "three", scenario="multi-position", poses=3, seed=1)
+    proc = run_cli("calibrate", three, check=False)
+    assert_one_line_error(proc, "found 3 still pose(s)", "the full model 12, --min-poses")
+    proc = run_cli("calibrate", three, "--min-poses", "14", check=False)
+    assert_one_line_error(proc, "the full model 14, --min-poses")
+    eight = make_session(tmp_path, "eight", scenario="multi-position", poses=8, seed=1)
+    out = run_cli("calibrate", eight, "--json")
+    assert "the full model needs 12" in json.loads(out.stdout)["accel"]["model_reason"]
+    assert_one_line_error(run_cli("calibrate", eight, "--model", "9", check=False),
+                          "the full 9-parameter model needs at least 12")

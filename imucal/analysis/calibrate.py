@@ -399,7 +399,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResul
         method = ("six" if (have_six and len(ivs) == 6 and settings.model in ("auto", "6"))
                   else "multi")
     if method == "multi" and len(ivs) < 4:
-        raise ImucalError(_too_few(len(ivs), six_means))
+        raise ImucalError(_too_few(len(ivs), six_means, settings.min_poses))
 
     r0 = _residual_norms(data, ivs, g)
     norms_before = np.array([np.linalg.norm(iv.accel_mean) for iv in ivs])
@@ -612,10 +612,13 @@ def _undetermined(n: int, model: str, why: str, stats: mp.PoseStats, g: float, s
                "(and a few tilted between axes for the full model)"))
 
 
-def _too_few(n: int, six_means: dict) -> str:
+def _too_few(n: int, six_means: dict, full_model_poses: int) -> str:
+    """The refusal for fewer than 4 poses; the pose counts are the ones the fits ask for (one
+    more than each model's parameters; the full model's is --min-poses)."""
     have = ", ".join(sorted(six_means)) or "none"
     return (f"found {n} still pose(s); a calibration needs at least 4 (a bias + scale fit 7, "
-            f"the full model 10), in different orientations (axis up/down poses present: {have}):"
+            f"the full model {full_model_poses}, --min-poses), in different orientations "
+            f"(axis up/down poses present: {have}):"
             " record at least 6 poses held still for 2 s or more, each axis once up and once "
             "down")
 
