@@ -209,12 +209,15 @@ def _one_line(text: object) -> str:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """Warnings for users (ImucalWarning) as one line; library warnings (NumPy's invalid
+    """Warnings for users (ImucalWarning) as one line, in the style of every command's own
+    warnings (``commands.common.warn``: "warning: …"); library warnings (NumPy's invalid
     value, matplotlib's) are not the user's business and are dropped (IMUCAL_DEBUG shows them)."""
     from imucal.errors import ImucalWarning
 
     if issubclass(category, ImucalWarning):
-        print(f"imucal: warning: {_one_line(message)}", file=sys.stderr)
+        from imucal.commands.common import warn
+
+        warn(_one_line(message))
 
 
 def _click_exceptions():

@@ -145,7 +145,7 @@ def test_numpy_warnings_do_not_leak(capsys, tmp_path):
     from imucal.errors import ImucalWarning
 
     _show_warning(ImucalWarning("a\nb"), ImucalWarning, "x.py", 1)
-    assert capsys.readouterr().err == "imucal: warning: a b\n"
+    assert capsys.readouterr().err == "warning: a b\n"  # as every command's own warnings
 
 
 

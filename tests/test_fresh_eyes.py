@@ -73,3 +73,24 @@ def test_too_few_poses_names_the_same_full_model_count_as_the_model_choice(tmp_p
     assert "the full model needs 12" in json.loads(out.stdout)["accel"]["model_reason"]
     assert_one_line_error(run_cli("calibrate", eight, "--model", "9", check=False),
                           "the full 9-parameter model needs at least 12")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_replay_warns_in_the_style_of_every_other_command(tmp_path):
+    """replay's damage warning came from the warnings machinery as "imucal: warning: …", every
+    other command's as "warning: …"."""
+    path = _flipped(tmp_path, 8)
+    replay = run_cli("replay", path, "--live", "--no-wait", "--speed", "1e6", "--live-port",
+                     str(_free_port()))
+    info = run_cli("info", path)
+    for proc in (replay, info):
+        lines = [ln for ln in proc.stderr.splitlines() if "imucal repair" in ln]
+        assert len(lines) == 1 and lines[0].startswith(f"warning: {path.name}: 1 damaged"), \
+            proc.stderr
