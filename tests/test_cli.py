@@ -56,7 +56,7 @@ def test_truncated_file_info_and_repair(tmp_path, flight_session):
     proc = run_cli("info", cut, "--json")
     info = json.loads(proc.stdout)  # stdout stays pure JSON; the warning goes to stderr
     assert info["truncated"] and 0 < info["recovered_bytes"] < info["file_bytes"]
-    assert "truncated" in proc.stderr
+    assert "cut short" in proc.stderr and "imucal repair" in proc.stderr  # as every command words it
     fixed = tmp_path / "fixed.mcap"
     proc = run_cli("repair", cut, "-o", fixed)
     assert "Recovered" in proc.stdout
