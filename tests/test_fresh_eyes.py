@@ -94,3 +94,47 @@ def test_replay_warns_in_the_style_of_every_other_command(tmp_path):
         lines = [ln for ln in proc.stderr.splitlines() if "imucal repair" in ln]
         assert len(lines) == 1 and lines[0].startswith(f"warning: {path.name}: 1 damaged"), \
             proc.stderr
+
+
+def test_a_damaged_files_batch_failure_carries_its_error_and_the_damage(tmp_path):
+    """A cut-short session that calibrate refuses: the batch's failure line said only the
+    analysis' error; now that error exactly as the single command prints it, and the damage
+    warning (with `imucal repair`) it printed before."""
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(STATIC.read_bytes()[:600_000])
+    single = run_cli("calibrate", cut, check=False)
+    error = [ln for ln in single.stderr.splitlines() if ln.startswith("imucal: error: ")]
+    assert len(error) == 1 and "cut short" in single.stderr
+    batch = run_cli("batch", "calibrate", cut, "--workers", "0", check=False)
+    assert batch.returncode == 1
+    lines = [ln.strip() for ln in batch.stderr.splitlines() + batch.stdout.splitlines()
+             if ln.strip().startswith("failed:")]
+    assert lines, batch.stderr
+    for line in lines:
+        assert error[0].removeprefix("imucal: error: ") in line
+        assert "cut short" in line and "imucal repair cut.mcap" in line
+    doc = json.loads(run_cli("batch", "calibrate", cut, "--workers", "0", "--json",
+                             check=False).stdout)
+    assert doc["results"][0]["error"] == error[0].removeprefix("imucal: error: ")
+    assert any("cut short" in w for w in doc["results"][0]["batch"]["warnings"])
+
+
+@pytest.mark.parametrize("command", ["calibrate", "drift"])
+def test_the_batch_table_is_whole_at_80_columns(monkeypatch, command):
+    """At 80 columns the table cut every number ("-2…", "0.0…"); now each x/y/z triple is one
+    cell, an axis a line, and every number is printed whole."""
+    monkeypatch.setenv("COLUMNS", "80")
+    files = [ROOT / "sample_logs" / n for n in ("multi_position.mcap", "six_position.mcap")]
+    proc = run_cli("batch", command, *files, "--workers", "0")
+    table = [ln for ln in proc.stdout.splitlines() if ln[:1] in "┏┃┡│└"]
+    assert table and all(len(ln) <= 80 for ln in table), proc.stdout
+    assert "…" not in proc.stdout
+    doc = json.loads(run_cli("batch", command, *files, "--workers", "0", "--json").stdout)
+    from imucal.batch.summary import display_columns
+
+    cells = {c.strip(" │!") for ln in table for c in ln.split("│")}
+    for values in doc["values"].values():
+        for _label, key, scale, fmt in display_columns(command, doc):
+            if key in values:
+                off = 1.0 if "_scale_" in key else 0.0
+                assert fmt % ((values[key] - off) * scale) in cells, (key, proc.stdout)

@@ -177,12 +177,44 @@ def _order(command: str, name: str) -> tuple[int, str]:
     return (known.index(name), name) if name in known else (len(known), name)
 
 
+def failure_text(row: dict[str, Any]) -> str:
+    """A failed row as one line: the file, then its error (the line the single-file command
+    prints, which often names the file already), then what the command warned before it — a
+    damaged or cut-short input's warning with the fix (`imucal repair`), the reason the
+    analysis found too little is often that damage."""
+    file, error = str(row["file"]), str(row["error"])
+    named = error.startswith((f"{file}:", f"{Path(file).name}:"))
+    line = error if named else f"{file}: {error}"
+    before = [w for w in row.get("batch", {}).get("warnings", []) if w and w not in error]
+    if before:
+        line += " — warned before it: " + "; ".join(before)
+    return line
+
+
 def display_columns(command: str, doc: dict[str, Any]) -> list[tuple[str, str, float, str]]:
     """The table's columns: (label, parameter, scale, format)."""
     if command in DISPLAY:
         return DISPLAY[command]
     names = list(doc.get("parameters", {}))
     return [(n, n, 1.0, "%.4g") for n in names[:8]]
+
+
+def display_groups(cols: list[tuple[str, str, float, str]]
+                   ) -> list[list[tuple[str, str, float, str]]]:
+    """The display columns with each x/y/z triple (parameters ending _x, _y, _z in a row)
+    together, for a table that shows a triple in one cell."""
+    groups: list[list[tuple[str, str, float, str]]] = []
+    i = 0
+    while i < len(cols):
+        keys = [c[1] for c in cols[i:i + 3]]
+        if len(keys) == 3 and keys[0].endswith("_x") and keys == [
+                keys[0][:-1] + a for a in XYZ]:
+            groups.append(cols[i:i + 3])
+            i += 3
+        else:
+            groups.append([cols[i]])
+            i += 1
+    return groups
 
 
 def write_summary_csv(path: str | Path, doc: dict[str, Any]) -> None:

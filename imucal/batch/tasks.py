@@ -121,6 +121,7 @@ def run_file(command: str, path: str, options: dict[str, Any],
     obj: dict[str, Any] = {}
     error: str | None = None
     notes: list[str] = []
+    caught: list[warnings.WarningMessage] = []
     try:
         fn = command_function(command)
         kwargs = dict(options)
@@ -138,15 +139,14 @@ def run_file(command: str, path: str, options: dict[str, Any],
                 contextlib.redirect_stderr(err):
             warnings.simplefilter("always")
             fn(Path(path), **kwargs)
-        notes = _stderr_lines(err.getvalue()) + [
-            _one_line(w.message) for w in caught if _is_user_warning(w.category)]
+        notes = _notes(err.getvalue(), caught)
         if command == "report":
             obj = {"report": report_path, "summary": read_summary(summary)}
         else:
             obj = _the_json_object(out.getvalue())
     except Exception as exc:  # noqa: BLE001 - every failure of a file is its row's error
         error = _error_text(exc)
-        notes = _stderr_lines(err.getvalue())
+        notes = _notes(err.getvalue(), caught)  # a failure's row keeps what it warned first
     from imucal.batch.identity import board_identity
 
     board = board_identity(path, options)  # a file the command refused may name its board
@@ -178,6 +178,12 @@ def _one_numba_thread():
         yield
     finally:
         numba.set_num_threads(before)
+
+
+def _notes(stderr: str, caught: list[warnings.WarningMessage]) -> list[str]:
+    """What the command warned: its stderr lines, then the user warnings it issued."""
+    return _stderr_lines(stderr) + [_one_line(w.message) for w in caught
+                                    if _is_user_warning(w.category)]
 
 
 def _is_user_warning(category: type[Warning]) -> bool:

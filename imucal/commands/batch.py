@@ -137,10 +137,9 @@ def _with_progress(command: str, files: list[Path], options: dict[str, Any], set
 
 
 def _failure(row: dict[str, Any]) -> str:
-    """A failed row as one line: the file, then its error (which often names it already)."""
-    file, error = str(row["file"]), str(row["error"])
-    named = error.startswith((f"{file}:", f"{Path(file).name}:"))
-    return error if named else f"{file}: {error}"
+    from imucal.batch.summary import failure_text
+
+    return failure_text(row)
 
 
 def _write_summary(path: Path, command: str, doc: dict[str, Any]) -> None:
@@ -157,28 +156,19 @@ def _write_summary(path: Path, command: str, doc: dict[str, Any]) -> None:
 
 
 def _print(command: str, doc: dict[str, Any]) -> None:
-    from imucal.batch.summary import display_columns
+    from imucal.batch.summary import display_columns, display_groups
 
     cols = display_columns(command, doc)
-    t = Table(title=f"batch {command}: {len(doc['results'])} files, {len(doc['boards'])} "
-              f"boards, {doc['failed']} failed", title_justify="left")
-    t.add_column("board")
-    t.add_column("file")
-    for label, _key, _scale, _fmt in cols:
-        t.add_column(label, justify="right")
-    flagged = {(o["board"], o["parameter"]) for o in doc["outliers"]}
-    for row in doc["results"]:
-        board = row["batch"]["board"]["id"]
-        if not row["ok"]:
-            t.add_row(escape(board), escape(Path(row["file"]).name), "[red]failed[/]")
-            continue
-        cells = []
-        for _label, key, scale, fmt in cols:
-            v = doc["values"].get(row["file"], {}).get(key)
-            off = 1.0 if "_scale_" in key else 0.0  # scale factors shown as errors, %
-            cell = "—" if v is None else fmt % ((v - off) * scale)
-            cells.append(f"[bold red]{cell} ![/]" if (board, key) in flagged else cell)
-        t.add_row(escape(board), escape(Path(row["file"]).name), *cells)
+    title = (f"batch {command}: {len(doc['results'])} files, {len(doc['boards'])} boards, "
+             f"{doc['failed']} failed")
+    t = _table(title, doc, [[c] for c in cols])
+    if console.measure(t, options=console.options.update_width(1 << 16)).maximum > console.width:
+        # too wide for the terminal: each x/y/z triple in one cell, an axis a line, and the
+        # names folded, so every number stays whole (all digits: --json, -o summary.csv)
+        t = _table(title, doc, display_groups(cols))
+        t.caption = ("x / y / z one per line (a narrow terminal); every parameter at full "
+                     "precision: --json or -o summary.csv")
+        t.caption_justify = "left"
     console.print(t)
     for row in doc["results"]:
         if not row["ok"]:
@@ -189,6 +179,44 @@ def _print(command: str, doc: dict[str, Any]) -> None:
                       f"{o['robust_z']:+.1f})")
     if not doc["outliers"] and len(doc["boards"]) >= 3:
         console.print("  no outliers across the boards (robust z within ±3.5)")
+
+
+def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, float, str]]]):
+    """The summary table, a column per group of display columns (one, or an x/y/z triple shown
+    one axis a line)."""
+    from rich.text import Text
+
+    flagged = {(o["board"], o["parameter"]) for o in doc["outliers"]}
+    rows = []
+    for row in doc["results"]:
+        board = row["batch"]["board"]["id"]
+        if not row["ok"]:
+            rows.append([escape(board), escape(Path(row["file"]).name), "[red]failed[/]",
+                         *[""] * (len(groups) - 1)])
+            continue
+        cells = []
+        for group in groups:
+            lines = []
+            for _label, key, scale, fmt in group:
+                v = doc["values"].get(row["file"], {}).get(key)
+                off = 1.0 if "_scale_" in key else 0.0  # scale factors shown as errors, %
+                cell = "—" if v is None else fmt % ((v - off) * scale)
+                lines.append(f"[bold red]{cell} ![/]" if (board, key) in flagged else cell)
+            cells.append("\n".join(lines))
+        rows.append([escape(board), escape(Path(row["file"]).name), *cells])
+    t = Table(title=title, title_justify="left")
+    t.add_column("board", overflow="fold")
+    t.add_column("file", overflow="fold")
+    for k, group in enumerate(groups):
+        label = group[0][0] if len(group) == 1 else group[0][0].replace(" x ", " ", 1) + \
+            " x/y/z"
+        widest = max([len(word) for word in label.split()] +
+                     [Text.from_markup(line).cell_len for r in rows
+                      for line in r[2 + k].split("\n")])
+        t.add_column(label, justify="right", min_width=widest)  # numbers never cut
+    for r in rows:
+        t.add_row(*r)
+    return t
 
 
 def register(app) -> None:

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from imucal.batch.summary import failure_text
 from imucal.report.html_report import Report, Section, esc
 from imucal.report.plots import _plt, to_svg
 
@@ -77,7 +78,7 @@ def build(command: str, doc: dict[str, Any], base: Path | None = None) -> Report
     for r in doc["results"]:
         board = r["batch"]["board"]["id"]
         vals = doc["values"].get(r["file"], {})
-        rows.append([r["file"], board, "ok" if r["ok"] else f"failed: {r['error']}",
+        rows.append([r["file"], board, "ok" if r["ok"] else f"failed: {failure_text(r)}",
                      *[f"{vals[k]:.6g}" if k in vals else "" for k in names]])
     s.table(["file", "board", "status", *names], rows)
     reports = [(r["batch"]["board"]["id"], r["file"], r["report"]) for r in doc["results"]
