@@ -138,3 +138,41 @@ def test_the_batch_table_is_whole_at_80_columns(monkeypatch, command):
             if key in values:
                 off = 1.0 if "_scale_" in key else 0.0
                 assert fmt % ((values[key] - off) * scale) in cells, (key, proc.stdout)
+
+
+FLIGHT_LOGS = ROOT.parent / "shared" / "data" / "flight_logs"
+
+
+def test_export_frame_log_names_its_frame_and_works_for_an_imported_session(tmp_path):
+    """`export --frame log` wrote the sensor-frame header (t, ax, …) over FRD values, and an
+    imported session refused --frame log."""
+    import numpy as np
+
+    ulg = FLIGHT_LOGS / "sample_log_small.ulg"
+    if not ulg.exists():
+        pytest.skip("shared flight logs not present")
+    direct, sensor = tmp_path / "direct.csv", tmp_path / "sensor.csv"
+    run_cli("export", ulg, "--frame", "log", "-o", direct)
+    run_cli("export", ulg, "-o", sensor)
+    assert direct.read_text().splitlines()[0] == "t,ax_frd,ay_frd,az_frd,gx_frd,gy_frd,gz_frd,temp"
+    assert sensor.read_text().splitlines()[0] == "t,ax,ay,az,gx,gy,gz,temp"  # the contract
+    frd = np.loadtxt(direct, delimiter=",", skiprows=1)
+    sen = np.loadtxt(sensor, delimiter=",", skiprows=1)
+    assert np.array_equal(frd[:, 1:7], sen[:, 1:7] * [1, -1, -1, 1, -1, -1])
+    assert frd[:, 3].mean() < -9  # FRD, flat: (0, 0, −g)
+    session = tmp_path / "imported.mcap"
+    run_cli("import", ulg, "-o", session)
+    imported = tmp_path / "imported.csv"
+    run_cli("export", session, "--frame", "log", "-o", imported)
+    imp = np.loadtxt(imported, delimiter=",", skiprows=1)
+    assert imported.read_text().splitlines()[0] == direct.read_text().splitlines()[0]
+    # the session holds ±2 g / ±250 deg/s counts: equal within the import's rounding
+    assert np.abs(imp[:, 1:4] - frd[:, 1:4]).max() < 3.1e-4
+    assert np.abs(imp[:, 4:7] - frd[:, 4:7]).max() < 6.7e-5
+    # read back, the FRD CSV is the sensor frame again, to the digit
+    back, session_csv = tmp_path / "back.csv", tmp_path / "session.csv"
+    run_cli("export", imported, "-o", back)
+    run_cli("export", session, "-o", session_csv)
+    assert back.read_bytes() == session_csv.read_bytes()
+    proc = run_cli("export", STATIC, "--frame", "log", "-o", tmp_path / "x.csv", check=False)
+    assert_one_line_error(proc, "recorded in imucal's sensor frame", "drop --frame log")

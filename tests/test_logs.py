@@ -695,8 +695,8 @@ def test_export_in_the_log_frame_and_its_attitude(tmp_path):
     df = pd.read_csv(tmp_path / "frd.csv")
     d = _pyulog(path, "sensor_combined")
     assert len(df) == 2373
-    assert np.allclose(df["az"], d["accelerometer_m_s2[2]"], rtol=1e-7)  # FRD: about −g
-    assert np.allclose(df["gy"], d["gyro_rad[1]"], rtol=1e-7, atol=1e-12)
+    assert np.allclose(df["az_frd"], d["accelerometer_m_s2[2]"], rtol=1e-7)  # FRD: about −g
+    assert np.allclose(df["gy_frd"], d["gyro_rad[1]"], rtol=1e-7, atol=1e-12)
     att = pd.read_csv(tmp_path / "att.csv")
     assert list(att.columns) == ["t", "qw", "qx", "qy", "qz"] and len(att) > 2000
     assert_one_line_error(run_cli("export", ROOT / "sample_logs" / "static.mcap", "-o",

@@ -45,7 +45,8 @@ def export_cmd(
     calibration: CalibrationPath = None,
     frame: Annotated[str, typer.Option(
         help="sensor (imucal's frame, the contract) or log: a PX4/ArduPilot log's own FRD "
-        "frame, for tools of the flight stack.")] = "sensor",
+        "frame (also of a session imported from one), for tools of the flight stack; its "
+        "axis columns are ax_frd … gz_frd.")] = "sensor",
 ) -> None:
     """Write a session's samples as a contract CSV in SI units.
 
@@ -63,18 +64,20 @@ def export_cmd(
                       imu=imu, topic=topic, truth=reference is not None)
     from dataclasses import replace
 
-    from imucal.logs.common import FRD_TO_SENSOR, is_frd_log
+    from imucal.logs.common import FRD_TO_SENSOR, converted_from_frd
 
     truth = data.truth_q if data.truth_q is not None else data.log_reference_q
     if reference is not None and truth is None:
         raise ImucalError(f"{session.name} has no ground truth or log attitude; drop --reference")
     if frame == "log":
-        if not is_frd_log(data):
-            raise ImucalError(f"{session.name}: --frame log is for PX4/ArduPilot logs (FRD); this "
-                              "input is already in its own frame")
+        if not converted_from_frd(data):
+            raise ImucalError(
+                f"{session.name}: --frame log writes a PX4/ArduPilot log's FRD frame, and this "
+                f"{_input_kind(data)} was recorded in imucal's sensor frame (no other frame to "
+                "go back to): drop --frame log")
         data = replace(data, accel=data.accel * FRD_TO_SENSOR, gyro=data.gyro * FRD_TO_SENSOR)
     with atomic_output(output) as tmp:
-        write_imu_csv(tmp, data)
+        write_imu_csv(tmp, data, frame="frd" if frame == "log" else "sensor")
     msg = f"[green]wrote[/] {escape(str(output))} ({data.n} samples)"
     if reference is not None and truth is not None:
         ok = np.isfinite(truth[:, 0])
@@ -82,6 +85,12 @@ def export_cmd(
             write_reference_csv(tmp, data.t[ok], truth[ok])
         msg += f" and {escape(str(reference))} ({int(ok.sum())} reference attitudes)"
     console.print(msg)
+
+
+def _input_kind(data) -> str:
+    if data.log_info is not None:
+        return "log"
+    return "CSV" if data.source == "csv" else "session"
 
 
 def register(app) -> None:

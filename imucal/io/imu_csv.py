@@ -18,6 +18,15 @@ if TYPE_CHECKING:
     import pandas as pd
 
 REQUIRED = ("t", "ax", "ay", "az", "gx", "gy", "gz")
+FRD_SUFFIX = "_frd"
+"""The axis columns of a CSV in a flight log's FRD body frame (``export --frame log``) carry
+this suffix, so that no reader of the contract CSV takes them for sensor-frame values
+(docs/conventions.md §3.1)."""
+FRD_REQUIRED = ("t", *(c + FRD_SUFFIX for c in REQUIRED[1:]))
+_FRD_SIGNS = np.array([1.0, -1.0, -1.0])
+"""FRD ↔ sensor frame, per axis (its own inverse; imucal.logs.common.FRD_TO_SENSOR)."""
+FRD_CSV_NOTE = ("FRD columns (ax_frd … gz_frd) converted to imucal's sensor frame as "
+                "(x, −y, −z) (docs/conventions.md §2)")
 
 
 class AccelUnit(str, Enum):
@@ -209,18 +218,42 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     path = Path(path)
     units = units or DEFAULT_CSV_UNITS
     units.check()
-    df, cols = _read_table(path, REQUIRED, "IMU")
+    frd = _frd_header(path)
+    suffix = FRD_SUFFIX if frd else ""
+    df, cols = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU")
     t = _numeric(df, cols, "t", path)
     check_time(t, path)
     fa, fg = units.accel_factor(), units.gyro_factor()
-    accel = np.stack([_numeric(df, cols, c, path) for c in ("ax", "ay", "az")], axis=-1) * fa
-    gyro = np.stack([_numeric(df, cols, c, path) for c in ("gx", "gy", "gz")], axis=-1) * fg
+    accel = np.stack([_numeric(df, cols, c + suffix, path) for c in ("ax", "ay", "az")],
+                     axis=-1) * fa
+    gyro = np.stack([_numeric(df, cols, c + suffix, path) for c in ("gx", "gy", "gz")],
+                    axis=-1) * fg
+    if frd:
+        accel *= _FRD_SIGNS
+        gyro *= _FRD_SIGNS
     has_temp = "temp" in cols and df[cols["temp"]].notna().any()  # an empty column: no temp
     temp = _numeric(df, cols, "temp", path) if has_temp else None
     gaps, rate = gaps_from_time(t)
     check_rate(rate, path)
     return ImuData(t=t - t[0], accel=accel, gyro=gyro, temp=temp, rate_hz=rate, source="csv",
-                   name=path.name, gaps=gaps)
+                   name=path.name, gaps=gaps, notes=[FRD_CSV_NOTE] if frd else [],
+                   frame_note=_frd_frame_note() if frd else None)
+
+
+def _frd_frame_note() -> str:
+    from imucal.logs.common import FRD_FRAME_NOTE
+
+    return FRD_FRAME_NOTE
+
+
+def _frd_header(path: Path) -> bool:
+    """The CSV names the FRD axis columns and not the sensor-frame ones."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return False
+    header = _raw_rows(path, 0)
+    names = set() if header is None else {f.strip().lower().lstrip("\ufeff")
+                                          for f in header[1]}
+    return set(FRD_REQUIRED) <= names and not set(REQUIRED[1:]) & names
 
 
 def check_rate(rate_hz: float, path: Path) -> None:
@@ -251,13 +284,19 @@ def read_reference_csv(path: str | Path, what: str = "reference",
     return t, q / norm[:, None]
 
 
-def write_imu_csv(path: str | Path, data: ImuData) -> None:
-    """Write t, ax, ay, az, gx, gy, gz, temp in SI units (no temp column when unknown)."""
+def write_imu_csv(path: str | Path, data: ImuData, frame: str = "sensor") -> None:
+    """Write t, ax, ay, az, gx, gy, gz, temp in SI units (no temp column when unknown).
+
+    ``frame="frd"``: ``data`` is in a flight log's FRD body frame, and the axis columns are
+    named ax_frd … gz_frd (docs/conventions.md §3.1)."""
+    if frame not in ("sensor", "frd"):
+        raise ValueError(f"frame {frame!r}")
+    suffix = FRD_SUFFIX if frame == "frd" else ""
     cols = {"t": data.t}
     for i, c in enumerate(("ax", "ay", "az")):
-        cols[c] = data.accel[:, i]
+        cols[c + suffix] = data.accel[:, i]
     for i, c in enumerate(("gx", "gy", "gz")):
-        cols[c] = data.gyro[:, i]
+        cols[c + suffix] = data.gyro[:, i]
     if data.temp is not None:
         cols["temp"] = data.temp
     _write(path, cols)

@@ -61,6 +61,10 @@ class ImuData:
     the samples, converted to sensor → ENU (docs/conventions.md §2); ``--reference log``."""
     log_info: dict | None = None
     """What a flight log / bag held and which source was read (imucal.logs.common.LogInfo)."""
+    frame_note: str | None = None
+    """How the samples were brought into the sensor frame when they were not recorded in it: a
+    session imported from a flight log keeps the log's conversion (``imucal.import`` ``frame``);
+    a flight log read directly has it in ``log_info``."""
     load_warnings: list[str] = field(default_factory=list)
     """What is wrong with the input, one line each: damage the loader found in a session file
     (truncation, skipped chunks, how many samples were recovered) or a flight log, and a
@@ -190,6 +194,7 @@ def from_session(session: Session, name: str = "") -> ImuData:
         poses=poses,
         saturated=saturated,
         notes=notes,
+        frame_note=session.metadata.get("imucal.import", {}).get("frame"),
         ros_topic=ROS_IMU_TOPIC if any(c.get("topic") == ROS_IMU_TOPIC and c.get("messages")
                                        for c in session.channels) else None,
     )

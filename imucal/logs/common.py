@@ -192,6 +192,12 @@ def is_frd_log(data) -> bool:
     return data.log_info is not None and data.log_info.get("frame") == FRD_FRAME_NOTE
 
 
+def converted_from_frd(data) -> bool:
+    """ImuData whose samples were FRD (a PX4/ArduPilot log, or a session imported from one)
+    and were converted to the sensor frame: what ``export --frame log`` can convert back."""
+    return is_frd_log(data) or getattr(data, "frame_note", None) == FRD_FRAME_NOTE
+
+
 class FrdCorrection(TypedDict):
     """One sensor's correction in the FRD frame (corrected = matrix @ (measured − bias))."""
 
