@@ -88,3 +88,106 @@ def test_euler_conversions_in_blocks_equal_whole_arrays(n):
     q32 = q.astype(np.float32)
     for a, b in zip(quat.to_euler(q32), quat._to_euler(q32), strict=True):
         assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+def _rest_whole(gyro, accel, rate_hz, window_s=1.5, gyro_dps=2.0, acc=0.5):
+    """rest_mask as it was on whole arrays: (n + 1) × 6 prefix sums and an (n + 1) count
+    (np.cumsum adds in order, as the kernel did), the squared distances summed x, y, z."""
+    n = len(gyro)
+    w = max(3, int(round(window_s * rate_hz)))
+    h = w // 2
+    k = np.arange(n)
+    a = np.maximum(0, k - h)
+    b = np.minimum(n, k - h + w)
+    short = b - a < w
+    a = np.where(short & (k - h < 0), 0, np.where(short, max(0, n - w), a))
+    b = np.where(short & (k - h < 0), min(w, n), np.where(short, n, b))
+    m = (b - a).astype(float)
+    steady = np.ones(n, bool)
+    for x, thr in ((gyro, math.radians(gyro_dps)), (accel, acc)):
+        c = np.vstack([np.zeros(3), np.cumsum(x, axis=0)])
+        d = (x[:, 0] - (c[b, 0] - c[a, 0]) / m) ** 2
+        d += (x[:, 1] - (c[b, 1] - c[a, 1]) / m) ** 2
+        d += (x[:, 2] - (c[b, 2] - c[a, 2]) / m) ** 2
+        steady &= d < thr * thr
+    ok = np.concatenate([[0.0], np.cumsum(steady.astype(float))])
+    return ok[b] - ok[a] >= b - a - 1e-9
+
+
+@pytest.mark.parametrize("n,rate,window_s", [(1, 100.0, 1.5), (2, 100.0, 1.5), (100, 100.0, 1.5),
+                                             (151, 100.0, 1.5), (20_000, 100.0, 1.5),
+                                             (50_001, 1000.0, 0.5), (3000, 1000.0, 0.003)])
+def test_rest_mask_running_sums_equal_whole_arrays(n, rate, window_s):
+    """The rest detector with running window sums (2 B per sample) gives the prefix-sum arrays'
+    result to the bit, thresholds put at the noisy parts' median distance so that many samples
+    sit on the edge, the compiled kernels and their plain Python both."""
+    from imucal.algo.attitude.offline_bias import rest_mask
+
+    rng = np.random.default_rng(n)
+    quiet = np.where(np.arange(n) % 4000 < 2500, 0.2, 1.0)[:, None]  # still, then noisy
+    g = rng.normal(0, 0.01, (n, 3)) * quiet + 0.3
+    a = np.array([0, 0, 9.8]) + rng.normal(0, 0.05, (n, 3)) * quiet
+    g[n // 4: n // 3] += 1.0
+    a[n // 2: n // 2 + n // 50] += 2.0
+    dps = math.degrees(0.01 * math.sqrt(3))
+    acc = 0.05 * math.sqrt(3)
+    want = _rest_whole(g, a, rate, window_s, dps, acc)
+    assert 0 < want.sum() < n or n < 200
+    assert np.array_equal(rest_mask(g, a, rate, window_s, dps, acc), want)
+    if n <= 3000:  # the kernels' own source as plain Python (what plain_below runs)
+        from imucal.algo.attitude import offline_bias as ob
+
+        w = max(3, int(round(window_s * rate)))
+        sg, sa, out = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+        ob._steady.py_func(g, w, math.radians(dps), sg)
+        ob._steady.py_func(a, w, acc, sa)
+        ob._all_steady.py_func(sg & sa, w, out)
+        assert np.array_equal(out, want)
+
+
+@pytest.mark.parametrize("n", [1, 2, 1000, 65536, 65537, 200_001])
+def test_complementary_in_blocks_equals_whole_arrays(n):
+    """The complementary filter a block at a time (state, yaw sum carried over) is
+    from_euler(complementary_angles(gyro − bias)) on whole arrays, to the bit; compiled and
+    as plain Python (what a short recording runs)."""
+    from imucal._numba import plain_below
+    from imucal.algo.attitude.complementary import complementary, complementary_angles
+
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.0009, 0.0011, n))
+    g = rng.normal(0, 0.3, (n, 3)) + [0.01, -0.02, 0.03]
+    a = np.array([0.5, -0.3, 9.8]) + rng.normal(0, 0.5, (n, 3))
+    bias = np.array([0.011, -0.019, 0.031])
+    for k in (0.95, 0.0, 1.0, 0.9993):
+        want = quat.from_euler(*complementary_angles(g - bias, a, t, k))
+        assert np.array_equal(complementary(g, a, t, k, bias=bias), want)
+        if k == 0.95:
+            assert np.array_equal(complementary(g - bias, a, t, k), want)
+    if n <= 1000:
+        from imucal.algo.attitude import complementary as cm
+
+        plain = cm._continue.py_func
+        cm._continue, saved = plain, cm._continue
+        try:
+            with plain_below(10**9):
+                assert np.array_equal(complementary(g, a, t, 0.95, bias=bias),
+                                      quat.from_euler(*complementary_angles(g - bias, a, t, 0.95)))
+        finally:
+            cm._continue = saved
+
+
+@pytest.mark.parametrize("n", [1, 65536, 65537, 65538, 300_001])
+def test_final_euler_equals_whole_arrays(n):
+    """FuseResult.final_euler_deg is euler_deg()'s last values (yaw unwrapped over turns) to
+    the bit."""
+    from imucal.analysis.fuse import FuseResult
+
+    rng = np.random.default_rng(n)
+    yaw = np.cumsum(rng.normal(0.002, 0.05, n))  # many turns: the unwrap's corrections add up
+    q = quat.from_euler(rng.normal(0, 0.3, n), rng.normal(0, 0.3, n), yaw)
+    r = FuseResult("x", q, None)
+    want = tuple(float(v[-1]) for v in r.euler_deg())
+    assert abs(want[2]) > 360 or n == 1
+    got = r.final_euler_deg()
+    assert all(np.float64(a).tobytes() == np.float64(b).tobytes()
+               for a, b in zip(got, want, strict=True))

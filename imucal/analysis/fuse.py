@@ -18,7 +18,12 @@ from imucal.algo.attitude.complementary import (
     equivalent_time_constant,
 )
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
-from imucal.algo.attitude.offline_bias import initial_bias, rest_mask, still_start
+from imucal.algo.attitude.offline_bias import (
+    initial_bias,
+    rest_from_steady,
+    steady_samples,
+    still_start,
+)
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
     run_quaternion_filter,
@@ -65,6 +70,29 @@ class FuseResult:
     def euler_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r, p, y = quat.to_euler(self.q)
         return np.degrees(r), np.degrees(p), np.degrees(np.unwrap(y))
+
+    def final_euler_deg(self) -> tuple[float, float, float]:
+        """The last values of :meth:`euler_deg`, the unwrapped yaw's included, to the bit, with
+        a block's temporaries instead of its whole arrays (≈ 80 B per sample; issue 19 item
+        5): the same blocks of :func:`quaternion.to_euler`, and ``np.unwrap``'s corrections
+        summed in order from block to block."""
+        q = self.q
+        n = len(q)
+        if q.ndim != 2 or n <= quat.BLOCK:
+            r, p, y = self.euler_deg()
+            return float(r[-1]), float(p[-1]), float(y[-1])
+        total = np.float64(0.0)
+        prev: np.ndarray | None = None
+        for a in range(0, n, quat.BLOCK):
+            r, p, y = quat._to_euler(q[a:a + quat.BLOCK])
+            dd = np.diff(y) if prev is None else np.diff(np.concatenate([[prev], y]))
+            ph = _unwrap_corrections(dd)
+            if prev is not None:
+                ph[0] += total  # the running sum goes on: the same additions as one cumsum
+            total = np.cumsum(ph)[-1]
+            prev = y[-1]
+        return (float(np.degrees(r[-1])), float(np.degrees(p[-1])),
+                float(np.degrees(prev + total)))
 
 
 CALIBRATED_BIAS_LIMIT_DPS = 5.0
@@ -132,6 +160,18 @@ def _alignment_bias(data: ImuData, notes: list[str], seconds: float = 1.0):
     return start
 
 
+def _unwrap_corrections(dd: np.ndarray) -> np.ndarray:
+    """``np.unwrap``'s corrections of the differences ``dd`` (period 2π), its operations one by
+    one: ``np.unwrap(p)[k] = p[k] + cumsum(corrections)[k − 1]``."""
+    period = 2 * np.pi
+    high = period / 2
+    ddmod = np.mod(dd + high, period) - high
+    np.copyto(ddmod, high, where=(ddmod == -high) & (dd > 0))
+    ph = ddmod - dd
+    np.copyto(ph, 0, where=abs(dd) < high)
+    return ph
+
+
 PLAIN_ROWS = 20_000
 """Recordings of up to this many samples run the accelerometer, gyro and complementary methods
 (rest detection, integration, the filter's recursion) as plain Python, not numba: for a short
@@ -155,7 +195,7 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
     k = s.gain_at(fs)
     if s.time_constant_s is not None:
         notes.append(f"T = {s.time_constant_s:g} s is K = {k:.6g} at {fs:g} Hz")
-    return FuseResult("complementary", complementary(g - b, a, t, k), None, notes,
+    return FuseResult("complementary", complementary(g, a, t, k, bias=b), None, notes,
                       warnings=warnings)
 
 
@@ -352,10 +392,16 @@ def quasi_static(data: ImuData, min_s: float = 0.5) -> np.ndarray:
     from scipy.ndimage import uniform_filter1d
 
     w = max(1, int(round(0.05 * data.rate_hz)))
-    g = uniform_filter1d(data.gyro, w, axis=0, mode="nearest")
-    a = uniform_filter1d(data.accel, w, axis=0, mode="nearest")
-    ok = rest_mask(g, a, data.rate_hz, window_s=0.5, gyro_dps=5.0, acc=0.5)
-    del g, a
+    # = rest_mask(averaged gyro, averaged accel, …), one sensor's average at a time: one
+    # N×3 copy at the peak instead of two (issue 19 item 5)
+    f = uniform_filter1d(data.gyro, w, axis=0, mode="nearest")
+    steady = steady_samples(f, data.rate_hz, 0.5, math.radians(5.0))
+    del f
+    f = uniform_filter1d(data.accel, w, axis=0, mode="nearest")
+    steady &= steady_samples(f, data.rate_hz, 0.5, 0.5)
+    del f
+    ok = rest_from_steady(steady, data.rate_hz, 0.5)
+    del steady
     m = max(1, int(round(min_s * data.rate_hz)))
     d = np.zeros(data.n + 1, np.int8)  # diff of [0, ok, 0]: the runs' starts (+1) and ends
     if data.n:  # (−1), one byte per sample instead of three int64 arrays (issue 19 item 5)

@@ -101,7 +101,7 @@ def fuse_cmd(
         with atomic_output(output) as tmp:
             write_attitude_csv(tmp, data.t, result.q)
     td, dr = inflight_drift(result.q, data.gyro, data.t)
-    roll, pitch, yaw = result.euler_deg()
+    roll, pitch, yaw = result.final_euler_deg()  # not the whole arrays (issue 19 item 5)
     obj = {
         "method": result.method,
         "samples": data.n,
@@ -113,8 +113,7 @@ def fuse_cmd(
                        if isinstance(settings, ComplementaryFuse) else None,
                        "form": form.value, "tau": tau, "kinematics": kinematics.value},
         "inclination_rmse_deg": rmse,
-        "final_attitude_deg": {"roll": float(roll[-1]), "pitch": float(pitch[-1]),
-                               "yaw": float(yaw[-1])},
+        "final_attitude_deg": {"roll": roll, "pitch": pitch, "yaw": yaw},
         "gyro_bias_estimate": None if result.bias is None else
         np.asarray(result.bias)[-1].tolist(),
         "gyro_bias": _bias_json(data.t, result.bias, result.bias_sigma),

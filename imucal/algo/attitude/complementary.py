@@ -80,9 +80,63 @@ def complementary_masked(gyro, accel, t, gains: np.ndarray):
     return res[0], res[1]
 
 
-def complementary(gyro, accel, t, gain: float = 0.95) -> np.ndarray:
-    roll, pitch, yaw = complementary_angles(gyro, accel, t, gain)
-    return quat.from_euler(roll, pitch, yaw)
+@njit(cache=True, nogil=True)
+def _continue(y, w, acc, dt, k, out):
+    """:func:`_masked`'s recursion at a constant gain, from ``y`` (the previous block's last
+    angle) over a block; returns its last angle."""
+    for i in range(w.shape[0]):
+        y = k * (y + w[i] * dt[i]) + (1.0 - k) * acc[i]
+        out[i] = y
+    return y
+
+
+def complementary(gyro, accel, t, gain: float = 0.95, bias=None) -> np.ndarray:
+    """The attitude quaternions (N×4) of :func:`complementary_angles` of ``gyro − bias``
+    (``bias``: 3 values, rad/s, or None), a block of :data:`quaternion.BLOCK` rows at a time:
+    the recursions carry their state from block to block, the yaw's running sum its total,
+    and every other value is its row's own, so the result is
+    ``from_euler(*complementary_angles(gyro − bias, …))`` to the bit with temporaries of a
+    block instead of ≈ 80 B per sample (issue 19 item 5; tests/test_memory.py)."""
+    k = float(gain)
+    if not 0.0 <= k <= 1.0:
+        raise ValueError("gain must be within 0..1")
+    t = np.asarray(t, float)
+    gyro = np.asarray(gyro)
+    n = len(t)
+    b = np.zeros(3) if bias is None else np.asarray(bias, float)
+    out = np.empty((n, 4))
+    y = [0.0, 0.0]
+    total = 0.0
+    first = 0.0
+    for s in range(0, n, quat.BLOCK):
+        e = min(n, s + quat.BLOCK)
+        dt = np.empty(e - s)
+        if s == 0:  # = _dt(t)[s:e]
+            dt[0] = t[1] - t[0] if n > 1 else 0.0
+            np.subtract(t[1:e], t[:e - 1], out=dt[1:])
+        else:
+            np.subtract(t[s:e], t[s - 1:e - 1], out=dt)
+        angles = []
+        for c, acc in enumerate(tilt_angles(accel[s:e])):
+            w = gyro[s:e, c] - b[c]
+            a = np.empty(e - s)
+            if s == 0:  # _masked's start: the accelerometer's angle
+                a[0] = y[c] = acc[0]
+                y[c] = _continue(y[c], w[1:], acc[1:], dt[1:], k, a[1:])
+            else:
+                y[c] = _continue(y[c], w, acc, dt, k, a)
+            angles.append(a)
+        w = gyro[s:e, 2] - b[2]
+        w *= dt
+        if s == 0:
+            first = w[0]  # gyro[0, 2]·dt[0]
+        else:
+            w[0] += total  # the running sum goes on: the same additions as one cumsum
+        np.cumsum(w, out=w)
+        total = w[-1]
+        w -= first
+        out[s:e] = quat._from_euler(angles[0], angles[1], w)
+    return out
 
 
 def equivalent_time_constant(gain: float, dt: float) -> float:

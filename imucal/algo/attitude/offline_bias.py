@@ -12,46 +12,94 @@ from imucal._numba import njit
 
 
 @njit(cache=True, nogil=True)
-def _rest(gyro, accel, w, thr_g, thr_a, out):
-    n = gyro.shape[0]
+def _window(k, n, h, w):
+    """The centred window [a, b) of sample k; near the ends the w samples at the end."""
+    a = max(0, k - h)
+    b = min(n, k - h + w)
+    if b - a < w:
+        a, b = (0, min(w, n)) if k - h < 0 else (max(0, n - w), n)
+    return a, b
+
+
+@njit(cache=True, nogil=True)
+def _steady(x, w, thr, out):
+    """out[k]: the squared distance of x's row k from its window's mean is below thr². The
+    window sums are differences of the prefix sums c[i] = x[0] + … + x[i−1], each formed by
+    adding the rows in order as a prefix-sum array would (so the same bits), but by two
+    running accumulators at the window's ends instead of an (n + 1) × 3 array (a and b only
+    grow with k; issue 19 item 5)."""
+    n = x.shape[0]
     h = w // 2
-    c = np.zeros((n + 1, 6))
+    ca = np.zeros(3)  # c[ia]
+    cb = np.zeros(3)  # c[ib]
+    ia = 0
+    ib = 0
     for k in range(n):
-        for j in range(3):
-            c[k + 1, j] = c[k, j] + gyro[k, j]
-            c[k + 1, 3 + j] = c[k, 3 + j] + accel[k, j]
-    ok = np.zeros(n + 1)
-    for k in range(n):
-        a = max(0, k - h)
-        b = min(n, k - h + w)
-        if b - a < w:  # near the ends the window is the w samples at the end
-            a, b = (0, min(w, n)) if k - h < 0 else (max(0, n - w), n)
+        a, b = _window(k, n, h, w)
+        while ia < a:
+            for j in range(3):
+                ca[j] = ca[j] + x[ia, j]
+            ia += 1
+        while ib < b:
+            for j in range(3):
+                cb[j] = cb[j] + x[ib, j]
+            ib += 1
         m = b - a
-        dg = 0.0
-        da = 0.0
+        d = 0.0
         for j in range(3):
-            dg += (gyro[k, j] - (c[b, j] - c[a, j]) / m) ** 2
-            da += (accel[k, j] - (c[b, 3 + j] - c[a, 3 + j]) / m) ** 2
-        steady = 1.0 if (dg < thr_g * thr_g and da < thr_a * thr_a) else 0.0
-        ok[k + 1] = ok[k] + steady
+            d += (x[k, j] - (cb[j] - ca[j]) / m) ** 2
+        out[k] = d < thr * thr
+
+
+@njit(cache=True, nogil=True)
+def _all_steady(steady, w, out):
+    """out[k]: every sample of k's window is steady (counts by two running ends, as
+    :func:`_steady`)."""
+    n = steady.shape[0]
+    h = w // 2
+    na = 0  # steady samples before ia
+    nb = 0
+    ia = 0
+    ib = 0
     for k in range(n):
-        a = max(0, k - h)
-        b = min(n, k - h + w)
-        if b - a < w:
-            a, b = (0, min(w, n)) if k - h < 0 else (max(0, n - w), n)
-        out[k] = ok[b] - ok[a] >= b - a - 1e-9
+        a, b = _window(k, n, h, w)
+        while ia < a:
+            na += steady[ia]
+            ia += 1
+        while ib < b:
+            nb += steady[ib]
+            ib += 1
+        out[k] = nb - na == b - a
+
+
+def steady_samples(x: np.ndarray, rate_hz: float, window_s: float, threshold: float
+                   ) -> np.ndarray:
+    """True where a row of ``x`` (N×3) is within ``threshold`` (its norm) of its centred
+    window's mean (the window as :func:`rest_mask`'s); 1 byte per sample."""
+    w = max(3, int(round(window_s * rate_hz)))
+    out = np.zeros(len(x), np.bool_)
+    _steady(np.ascontiguousarray(x, float), w, float(threshold), out)
+    return out
+
+
+def rest_from_steady(steady: np.ndarray, rate_hz: float, window_s: float) -> np.ndarray:
+    """True where every sample of the centred window is steady (:func:`steady_samples` of the
+    gyro and of the accelerometer, and-ed)."""
+    w = max(3, int(round(window_s * rate_hz)))
+    out = np.zeros(len(steady), np.bool_)
+    _all_steady(np.ascontiguousarray(steady, np.bool_), w, out)
+    return out
 
 
 def rest_mask(gyro: np.ndarray, accel: np.ndarray, rate_hz: float, window_s: float = 1.5,
               gyro_dps: float = 2.0, acc: float = 0.5) -> np.ndarray:
     """True where the sensor is still: within a centred window, no gyro sample deviates from
     the window mean by more than ``gyro_dps`` and no accelerometer sample by more than ``acc``
-    (compiled; ``rest_mask_reference`` is the plain version)."""
-    w = max(3, int(round(window_s * rate_hz)))
-    out = np.zeros(len(gyro), np.bool_)
-    _rest(np.ascontiguousarray(gyro, float), np.ascontiguousarray(accel, float), w,
-          math.radians(gyro_dps), float(acc), out)
-    return out
+    (compiled; ``rest_mask_reference`` is the plain version). Memory: two bytes per sample
+    besides the result."""
+    steady = steady_samples(gyro, rate_hz, window_s, math.radians(gyro_dps))
+    steady &= steady_samples(accel, rate_hz, window_s, float(acc))
+    return rest_from_steady(steady, rate_hz, window_s)
 
 
 def rest_mask_reference(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
