@@ -42,6 +42,17 @@ def test_rows_equal_python_formatting(monkeypatch):
     assert len(slow) < 300  # only rows with NaN (written as nan) or far from 1 (1e-14, 1e30) leave the kernel
 
 
+def test_plain_writer_equals_python_formatting():
+    """format_rows_plain (one % per run of rows; short CSVs) against the per-value reference,
+    rows with values to leave empty (NaN, ±inf) included, first, last and adjacent."""
+    v = awkward(3000, seed=5)
+    v[0, 3] = v[1, 2] = v[-1, 5] = np.nan
+    kinds = [cf.FIXED6] + [cf.GENERAL9] * 6 + [cf.FIXED6, cf.GENERAL9, cf.FIXED6]
+    for blank in (True, False):
+        for block in (v, v[:1], v[1:2], v[5:5], v[2:900]):
+            assert cf.format_rows_plain(block, kinds, blank) == cf._reference(block, kinds, blank)
+
+
 @pytest.mark.parametrize("plain_rows", [0, 10**9])  # the kernel's writer, and the plain one
 def test_imu_csv_byte_identical_to_reference_writer(tmp_path, monkeypatch, plain_rows):
     monkeypatch.setattr(cf, "PLAIN_ROWS", plain_rows)

@@ -3,6 +3,9 @@ parameters, no invented bias instability, clipping robustness, gaps, temperature
 
 import json
 import math
+import os
+import subprocess
+import sys
 
 import allantools
 import numpy as np
@@ -365,3 +368,49 @@ def test_column_mean_std_equals_numpy_to_the_last_bit():
     x = np.random.default_rng(14).normal(size=(200_001, 3)) * 1e-2 + 9.81
     m, s = column_mean_std(x)
     assert np.array_equal(m, x.mean(axis=0)) and np.array_equal(s, x.std(axis=0))
+
+
+@pytest.mark.parametrize("d", [1, 3, 6, 7])
+def test_numpy_twins_equal_the_compiled_kernels_to_the_last_bit(d, monkeypatch):
+    """The numpy twins drift runs on a recording of moderate length (plain_below) against the
+    compiled Allan, phase, clipped-mean and mean/σ kernels; small blocks so that the running
+    sums cross block boundaries."""
+    from imucal.algo import clipped_stats as cs
+
+    monkeypatch.setattr(allan, "PLAIN_BLOCK_ROWS", 701)
+    rng = np.random.default_rng(20 + d)
+    y = rng.normal(size=(3001, d)) * 1e-2 + 0.3
+    y[::97] += 0.4
+    phase = allan.to_phase(y, 50.0)
+    ms = np.array([1, 2, 3, 7, 50, 700, 1499, 1500])
+    assert np.array_equal(allan._sums_plain(phase, ms), allan._sums(phase, ms))
+    mean = y.mean(axis=0)
+    for c0 in (0, 2):
+        a, b = (np.zeros((len(y) + 1, d + 2)) for _ in range(2))
+        allan._phase_columns_plain(y, mean, 1 / 50.0, a, c0)
+        allan._phase_columns(y, mean, 1 / 50.0, b, c0)
+        assert np.array_equal(a, b)
+    if d > 1:
+        for window in (7, 100, 1500):
+            m = len(y) // window
+            a, b = np.empty((m, d)), np.empty((m, d))
+            cs._clipped_means_plain(y, window, 1.0, a)
+            cs._clipped_means_kernel(y, window, 1.0, b)
+            assert np.array_equal(a, b)
+        a, b = np.empty((2, d)), np.empty((2, d))
+        cs._column_mean_std_plain(y, a)
+        cs._column_mean_std_kernel(y, b)
+        assert np.array_equal(a, b)
+
+
+def test_drift_of_a_short_recording_by_the_twins_equals_the_compiled_kernels(tmp_path):
+    """drift --json of a recording under drift.PLAIN_ROWS (numpy twins) and with every kernel
+    compiled (IMUCAL_JIT=always): the same bytes."""
+    path = tmp_path / "still.mcap"
+    simulate(SimSettings(scenario="static", seed=3, duration_s=300.0)).write(path)
+    outs = []
+    for env in ({}, {"IMUCAL_JIT": "always"}):
+        r = subprocess.run([sys.executable, "-m", "imucal", "drift", str(path), "--json"],
+                           capture_output=True, text=True, env={**os.environ, **env}, check=True)
+        outs.append(r.stdout)
+    assert outs[0] == outs[1] and '"allan"' in outs[0]

@@ -9,6 +9,10 @@ its own terms and counts, so a gap neither poisons the result nor joins unrelate
 ``oadev_sums`` runs the compiled kernel (one pass per τ over all columns together, no
 temporaries, τ values in parallel); ``_sums_reference`` is its plain twin, kept equal to it to
 the last bit by a test, and ``oadev_reference`` the plain numpy ADEV as allantools computes it.
+Under ``imucal._numba.plain_below`` (``analysis/drift.py``, a recording of moderate length)
+the kernels' numpy twins run instead, ``_sums_plain`` and ``_phase_columns_plain``: the same
+sums in the same order (``np.add.accumulate`` adds one row after another), so the same bits,
+without compiling the parallel kernel (≈ 7 s the first time, issue 19 item 3).
 """
 
 from __future__ import annotations
@@ -109,7 +113,37 @@ def _three_pair(phase, m1, m2, out1, out2):
     out2[0], out2[1], out2[2] = b0, b1, b2
 
 
-@njit(cache=True, parallel=True, nogil=True)
+PLAIN_BLOCK_ROWS = 16384
+"""Rows per numpy pass of the twins (their temporaries stay this small)."""
+
+
+def _sums_plain(phase: np.ndarray, ms: np.ndarray) -> np.ndarray:
+    """:func:`_sums` by numpy a block of rows at a time: v = x[i+2m] − 2·x[i+m] + x[i] as the
+    kernel evaluates it, v², then the running sum down the rows (``np.add.accumulate``, in
+    order of i, the previous block's total added to the block's first row: a + b = b + a), so
+    every sum is the kernel's to the last bit (a test keeps them so)."""
+    n, d = phase.shape
+    out = np.zeros((ms.shape[0], d))
+    buf = np.empty((min(PLAIN_BLOCK_ROWS, n), d))
+    for j in range(ms.shape[0]):
+        m = int(ms[j])
+        k = n - 2 * m
+        acc = np.zeros(d)
+        for s in range(0, k, PLAIN_BLOCK_ROWS):
+            e = min(k, s + PLAIN_BLOCK_ROWS)
+            b = buf[:e - s]
+            np.multiply(phase[m + s:m + e], 2.0, out=b)
+            np.subtract(phase[2 * m + s:2 * m + e], b, out=b)
+            b += phase[s:e]
+            b *= b
+            b[0] += acc
+            np.add.accumulate(b, axis=0, out=b)
+            acc = b[-1].copy()
+        out[j] = acc
+    return out
+
+
+@njit(cache=True, parallel=True, nogil=True, plain=_sums_plain)
 def _sums(phase, ms):
     """Σ (x[i+2m] − 2x[i+m] + x[i])² for each m and column (phase N×d, C order); returns
     len(ms)×d. τ values in parallel; per τ one pass over the rows for six columns at a time
@@ -175,7 +209,23 @@ def _blocks(y: Columns) -> list[np.ndarray]:
     return out
 
 
-@njit(cache=True, nogil=True)
+def _phase_columns_plain(y: np.ndarray, mean: np.ndarray, rate_inv: float, out: np.ndarray,
+                         c0: int) -> None:
+    """:func:`_phase_columns` by numpy a block of rows at a time (y − mean, the running sum
+    down the rows with the previous block's last value added to the first row, scaled): the
+    kernel's operations in its order, so its bits."""
+    n, d = y.shape
+    carry = np.zeros(d)
+    for s in range(0, n, PLAIN_BLOCK_ROWS):
+        e = min(n, s + PLAIN_BLOCK_ROWS)
+        b = y[s:e] - mean
+        b[0] += carry
+        np.add.accumulate(b, axis=0, out=b)
+        carry = b[-1].copy()
+        np.multiply(b, rate_inv, out=out[s + 1:e + 1, c0:c0 + d])
+
+
+@njit(cache=True, nogil=True, plain=_phase_columns_plain)
 def _phase_columns(y, mean, rate_inv, out, c0):
     """out[1:, c0:c0+d] = cumsum(y − mean)·rate_inv, column by column in one pass over y: the
     running sum in order of i, each cumulative value then scaled — the same operations, in the

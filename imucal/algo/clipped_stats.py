@@ -77,7 +77,22 @@ def clipped_window_means(x: np.ndarray, settings: ClipSettings = DEFAULT_CLIP) -
     return est[:, 0] if squeeze else est
 
 
-@njit(cache=True, nogil=True)
+def _clipped_means_plain(x: np.ndarray, c: int, k: float, out: np.ndarray) -> None:
+    """:func:`_clipped_means_kernel` by numpy, a chunk of whole windows at a time (its twin
+    under ``imucal._numba.plain_below``): numpy's own reduction, which the kernel follows to
+    the last bit."""
+    m = out.shape[0]
+    per = max(2, CHUNK_SAMPLES // c)
+    settings = ClipSettings(window=c, k=k)
+    a = 0
+    while a < m:
+        b = m if m - a < 2 * per else a + per  # never a chunk of one window
+        w = np.asarray(x[a * c: b * c], dtype=np.float64).reshape(b - a, c, -1)
+        out[a:b] = _window_estimates(w, settings, None)[0]
+        a = b
+
+
+@njit(cache=True, nogil=True, plain=_clipped_means_plain)
 def _clipped_means_kernel(x, c, k, out):
     """The default estimate (basic = the window mean) of every whole window, window by window
     and column by column: the sum, mean, population σ, clip and clipped mean of numpy's
@@ -109,7 +124,14 @@ def _clipped_means_kernel(x, c, k, out):
             out[j, col] = s / c
 
 
-@njit(cache=True, nogil=True)
+def _column_mean_std_plain(x: np.ndarray, out: np.ndarray) -> None:
+    """:func:`_column_mean_std_kernel` by numpy's ``mean`` and ``std`` (its twin under
+    ``imucal._numba.plain_below``; temporaries as large as x)."""
+    out[0] = x.mean(axis=0)
+    out[1] = x.std(axis=0)
+
+
+@njit(cache=True, nogil=True, plain=_column_mean_std_plain)
 def _column_mean_std_kernel(x, out):
     """out[0] = the column means, out[1] = the population σ of x (N×d), the sums in order of
     the rows as numpy's reduction along axis 0 of a C-order array adds them."""

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imucal import mpu6050
+from imucal._numba import plain_below
 from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_window_means, column_mean_std
 from imucal.algo.noise_model import NoiseFit, NoiseFitSettings, fit_noise
@@ -242,8 +243,20 @@ def motion_warning(data: ImuData, factor: float = STILL_FACTOR) -> str | None:
             "MPU-6050's noise floor): drift and noise figures assume a still recording")
 
 
+PLAIN_ROWS = 250_000
+"""A recording of at most this many samples (42 min at 100 Hz) is analysed by the numpy twins
+of the Allan, clipped-mean and mean/σ kernels (``imucal/_numba.py`` ``plain_below``; the same
+bits): the parallel Allan kernel alone takes ≈ 7 s to compile on a first run, the twins
+≈ 0.3 s per sensor at 180 k samples (issue 19 item 3). Longer ones run the compiled kernels."""
+
+
 def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult:
     """Drift statistics and noise parameters of a still recording."""
+    with plain_below(PLAIN_ROWS):
+        return _drift(data, settings)
+
+
+def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
     clip = settings.clip
     segs = data.segments()
     if data.n < 10 * clip.window:

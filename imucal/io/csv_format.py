@@ -24,10 +24,11 @@ GENERAL9 = 0
 """Column kind: ``%.9g`` (values)."""
 FORMATS = {FIXED6: "%.6f", GENERAL9: "%.9g"}
 BLOCK_ROWS = 65536
-PLAIN_ROWS = 20_000
-"""A CSV of at most this many rows is written by :func:`format_rows_reference`: the same
-bytes, ≈ 0.1 s for 6 k rows of 8 columns where loading numba and the kernel from its cache takes
-1-2 s (``fuse -o`` of a short log; issue 19 item 3)."""
+PLAIN_ROWS = 50_000
+"""A CSV of at most this many rows is written by :func:`format_rows_plain`: the same bytes,
+≈ 0.1 s for 24 k rows of 15 columns (the demo's flight report) where compiling the kernel
+takes ≈ 3 s on a first run and loading numba and the kernel from its cache 0.3-2 s (``fuse -o``
+of a short log; issue 19 item 3); the kernel is ≈ 2× as fast per row once loaded."""
 _ROW_BYTES = 24  # per value: sign, 16 digits/point/exponent, comma — with room to spare
 
 _P10 = np.array([10.0 ** i for i in range(23)])
@@ -213,6 +214,24 @@ def format_rows_reference(values: np.ndarray, kinds: Sequence[int], blank: bool)
     return ("\n".join(lines) + "\n").encode() if lines else b""
 
 
+def format_rows_plain(values: np.ndarray, kinds: Sequence[int], blank: bool) -> bytes:
+    """:func:`format_rows_reference`'s bytes at C speed: a run of rows by one ``%`` of the line
+    format repeated (Python's own formatting of every value, so the same text); a row with a
+    value to leave empty (``blank``, non-finite) by the reference itself."""
+    n = values.shape[0]
+    line = ",".join(FORMATS[k] for k in kinds) + "\n"
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1)) if blank else np.zeros(0, np.int64)
+    parts = []
+    s = 0
+    for r in [*bad.tolist(), n]:
+        if r > s:
+            parts.append(((line * (r - s)) % tuple(values[s:r].ravel().tolist())).encode())
+        if r < n:
+            parts.append(format_rows_reference(values[r:r + 1], kinds, blank))
+        s = r + 1
+    return b"".join(parts)
+
+
 def format_rows(values: np.ndarray, kinds: Sequence[int], blank: bool,
                 out: np.ndarray | None = None) -> bytes | memoryview:
     """Rows of ``values`` (n × k float64) as CSV lines, identical to
@@ -266,7 +285,7 @@ def write_blocks(path: str | Path, names: Sequence[str], n: int,
             m = min(rows, n - s)
             fill(s, s + m, block[:m])
             if n <= PLAIN_ROWS:  # the same bytes (the kernel's contract) without numba
-                f.write(format_rows_reference(block[:m], kinds, blank))
+                f.write(format_rows_plain(block[:m], kinds, blank))
             else:
                 f.write(format_rows(block[:m], kinds, blank, out))
 

@@ -167,7 +167,9 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
                                  bias=br)
     wb = pass_weights(t, still_start(gyro, accel, rate_hz) is not None,
                       still_start(gr, accel[rev], rate_hz) is not None, tau_s)
-    u = _unit_mean(kernels.up_in_sensor(qf), kernels.up_in_sensor(qb[rev]), wb)
+    # one layout per kernel: a reversed view would compile up_in_sensor a second time
+    u = _unit_mean(kernels.up_in_sensor(qf),
+                   kernels.up_in_sensor(np.ascontiguousarray(qb[rev])), wb)
     return kernels.turn_vertical(qf, u)
 
 
