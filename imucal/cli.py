@@ -71,7 +71,59 @@ def build_app(modules: tuple[str, ...] = _MODULES) -> typer.Typer:
     for name in modules:
         importlib.import_module(f"imucal.commands.{name}").register(application)
     _unwrap_help(application)
+    _finite_numbers(application)
     return application
+
+
+def _flag_of(callback: Any, name: str) -> str:
+    """The option's flag as the user typed it (``--heading``) for the parameter ``name``."""
+    import typing
+
+    try:
+        hint = typing.get_type_hints(callback, include_extras=True).get(name)
+    except Exception:  # noqa: BLE001 - only the wording depends on it
+        hint = None
+    for meta in getattr(hint, "__metadata__", ()):
+        decls = [d for d in getattr(meta, "param_decls", ()) or () if d.startswith("--")]
+        if decls:
+            return decls[0]
+    return "--" + name.replace("_", "-")
+
+
+def non_finite_option(callback: Any, values: dict[str, Any]) -> str | None:
+    """The one-line error for the first option given NaN or ±infinity, else None. click's
+    float type takes "nan" and "inf"; no imucal option means either (a window, a heading, a
+    time constant, a temperature coefficient), and a NaN would otherwise flow into the numbers
+    of a result (a calibration with a NaN bias) or end as an internal error."""
+    import math
+
+    for name, value in values.items():
+        items = value if isinstance(value, (list, tuple)) else (value,)
+        bad = [v for v in items if isinstance(v, float) and not math.isfinite(v)]
+        if bad:
+            return f"{_flag_of(callback, name)} {bad[0]:g}: give a finite number"
+    return None
+
+
+def _finite_numbers(application: typer.Typer) -> None:
+    """Every command refuses NaN and ±infinity in its number options (``non_finite_option``)
+    before it reads anything, as a usage error: one line, exit code 2."""
+    import functools
+
+    for info in application.registered_commands:
+        callback = info.callback
+        if callback is None or getattr(callback, "imucal_finite", False):
+            continue
+
+        @functools.wraps(callback)
+        def checked(*args: Any, _callback: Any = callback, **kwargs: Any) -> Any:
+            problem = non_finite_option(_callback, kwargs)
+            if problem is not None:
+                raise ImucalError(problem)
+            return _callback(*args, **kwargs)
+
+        checked.imucal_finite = True  # type: ignore[attr-defined]
+        info.callback = checked
 
 
 def modules_for(args: list[str]) -> tuple[str, ...]:

@@ -3,6 +3,7 @@ choices; kept free of the numerical imports so that the command line lists the c
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -155,10 +156,16 @@ class CalibrationSettings:
             raise ImucalError(f"--model {self.model} is for --method multi: the six-position "
                               "closed form has its own model (give --method multi, or drop "
                               "--model)")
+        if self.heading_deg is not None and not math.isfinite(self.heading_deg):
+            raise ImucalError(f"--heading {self.heading_deg:g}: give the x axis' heading in "
+                              "degrees clockwise from north (a finite number)")
         for name, flag in (("window_s", "--window"), ("init_s", "--init"),
                            ("min_still_s", "--min-still")):
-            if not getattr(self, name) > 0:
+            value = getattr(self, name)
+            if not value > 0:
                 raise ImucalError(f"{flag} must be positive (seconds)")
+            if not math.isfinite(value):
+                raise ImucalError(f"{flag} {value:g}: give a finite number of seconds")
         if self.threshold_m2_per_s4 is None and self.window_s >= self.init_s:
             raise ImucalError(
                 f"--window {self.window_s:g} s is not shorter than the still start the detector "

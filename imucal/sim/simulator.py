@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from datetime import datetime
 from pathlib import Path
 
@@ -63,6 +63,16 @@ MAX_POSES = 1000
 MAX_GAPS = 100_000
 
 
+MAX_SCALE_TEMPCO_PPM_PER_C = 2000.0
+"""The largest scale-factor temperature coefficient simulated, ppm/°C: 10× the datasheet's
+±0.02 %/°C of the accelerometer (the gyro's ±2 % over −40 … 85 °C is less)."""
+MAX_ACCEL_NONLINEAR_MG = 1000.0
+"""The largest non-linear accelerometer bias half-width simulated, mg (datasheet: ±35 mg x/y,
+±60 mg z over 0 … 70 °C)."""
+MAX_GYRO_NONLINEAR_DPS = 200.0
+"""The same for the gyro, deg/s (datasheet: ±20 deg/s over −40 … 85 °C)."""
+
+
 @dataclass(frozen=True)
 class WarmupSettings:
     """The warm-up scenario: a still sensor whose temperature rises from ``start_c`` to
@@ -90,6 +100,16 @@ class WarmupSettings:
             if not (math.isfinite(value) and lo <= value <= hi):
                 raise ImucalError(f"warm-up {name} temperature {value:g} °C: the MPU-6050 "
                                   f"operates within {lo:g} … {hi:g} °C (--temp-from, --temp-to)")
+        for what, value, top, unit in (
+                ("--scale-tempco", self.scale_tempco_ppm_per_c, MAX_SCALE_TEMPCO_PPM_PER_C,
+                 "ppm/°C"),
+                ("the accelerometer's non-linear bias", self.accel_nonlinear_mg,
+                 MAX_ACCEL_NONLINEAR_MG, "mg"),
+                ("the gyro's non-linear bias", self.gyro_nonlinear_dps, MAX_GYRO_NONLINEAR_DPS,
+                 "deg/s")):
+            if not (math.isfinite(value) and 0.0 <= value <= top):  # also refuses NaN
+                raise ImucalError(f"{what} {value:g} {unit}: give a half-width within 0 … "
+                                  f"{top:g} {unit} (10× the MPU-6050 datasheet's spread)")
 
 
 DEFAULT_WARMUP = WarmupSettings()
@@ -142,6 +162,11 @@ class SimSettings:
     """hand-held: the still start on a table before the first pose, s (default 36)."""
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ImucalError(f"the simulation's {f.name} is {value:g}: give a finite "
+                                  "number")
         if self.scenario not in SCENARIOS:
             raise ImucalError(
                 f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}"
