@@ -510,6 +510,33 @@ def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
     assert _yaw_drift_deg(r["quaternion"].q, d.truth_q) <= _yaw_drift_deg(r["vqf"].q, d.truth_q)
 
 
+def test_still_start_before_take_off_teaches_the_bias(tmp_path):
+    """The flight stands still for 5 s before take-off. The filter starts from the first
+    second's mean (the alignment); the rest after it must improve the estimate the way a
+    longer average does: against the simulator's truth, over six seeds, the error just
+    before take-off is below 0.8 × the alignment's (RMS over seeds and axes; it was 0.85 ×
+    when the rest update had a fixed variance that settles at 0.03 deg/s, and its σ grew
+    above the alignment's), its σ below the alignment's on every axis, the error within 3σ."""
+    from imucal.algo.attitude.offline_bias import still_start
+
+    err, err_align = [], []
+    for seed in range(6):
+        p = tmp_path / f"f{seed}.mcap"
+        simulate(SimSettings(scenario="flight", seed=seed, duration_s=25.0)).write(p)
+        d, truth = calibrated_with_truth(p)
+        k = int(np.searchsorted(d.t, 4.9))
+        assert np.abs(d.truth_omega[:k + 1]).max() < 1e-6  # still until then
+        b0, s0 = still_start(d.gyro, d.accel, d.rate_hz, 1.0)
+        r = fuse(d, fuse_settings("quaternion"))
+        e = r.bias[k] - truth[k]
+        assert np.all(r.bias_sigma[k] < s0), (seed, r.bias_sigma[k], s0)
+        assert np.all(np.abs(e) < 3 * r.bias_sigma[k]), (seed, e, r.bias_sigma[k])
+        err.append(e)
+        err_align.append(b0 - truth[k])
+    rms, rms_align = np.sqrt(np.mean(np.square(err))), np.sqrt(np.mean(np.square(err_align)))
+    assert rms < 0.8 * rms_align, (rms, rms_align)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 4])
 def test_flight_bias_and_smoother_against_offline_vqf(tmp_path, seed):
     """The demo's flight scenario (2 min, manoeuvres to ±60°, hovers that keep turning),

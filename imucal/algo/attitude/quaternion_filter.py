@@ -17,7 +17,13 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          whose lag the correction has); only its horizontal (world x, y) part is observed, the
          vertical part is a weak pseudo-measurement towards zero (``bias_vertical_forgetting``);
          each innovation is clipped to ``bias_clip_dps``;
-       * at rest the low-passed gyro is a direct measurement of b. Rest needs the gyro and the
+       * at rest the low-passed gyro is a direct measurement of b, its variance the gyro's own
+         measured there (the deviations from the rest detector's long average) taken as white
+         over ``rest_noise_correlation_s``: a rest averages the gyro as an alignment does, for as
+         long as the drift allowed lets it (VQF instead gives the rest update a variance that
+         makes it settle at a fixed σ, 0.03 deg/s: with an alignment better than that, the
+         still start before take-off taught nothing and its 1 s mean was kept). Rest needs the
+         gyro and the
          accelerometer steady: their short averages (``rest_short_tau_s``, which removes motor
          vibration above a few hertz) within thresholds of their long averages for
          ``rest_s``, and the low-passed gyro consistent with the bias estimate (a χ² gate on
@@ -89,7 +95,15 @@ class QuaternionFilterSettings:
     bias_sigma_motion_dps: float = 0.1
     """Steady-state σ the bias reaches from motion updates alone, deg/s."""
     bias_sigma_rest_dps: float = 0.03
-    """Steady-state σ the bias reaches from rest updates alone, deg/s."""
+    """σ of the rest rate about the bias the rest gate allows besides P, deg/s."""
+    rest_noise_correlation_s: float = 0.1
+    """At rest each sample's low-passed gyro is a measurement of the bias whose variance is the
+    gyro's own, measured there (its deviations from the rest detector's long average), times
+    this correlation time over the sample period: the gyro noise is taken as white over 0.1 s
+    (the DLPF and aliased vibration), as the initial alignment's σ takes it
+    (offline_bias.alignment_sigma). So a rest averages the gyro as long as the bias's drift
+    (bias_forgetting_s) allows — as the initial alignment does, but causally — instead of
+    reaching a fixed σ."""
     bias_forgetting_s: float = 100.0
     """Time over which the bias may drift by bias_sigma_motion_dps (process noise), s."""
     bias_vertical_forgetting: float = 1e-4
@@ -137,7 +151,7 @@ DEFAULT_QUATERNION = QuaternionFilterSettings()
 # indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
 _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
 _TAU, _REST_MIN, _REST_TAU, _REST_SHORT, _REST_GYR, _REST_ACC = 5, 6, 7, 8, 9, 10
-_P0, _V, _W_MOTION, _W_VERT, _W_REST, _CLIP, _GATE2, _DIST, _G, _ESTIMATE = range(11, 21)
+_P0, _V, _W_MOTION, _W_VERT, _REST_CORR, _CLIP, _GATE2, _DIST, _G, _ESTIMATE = range(11, 21)
 _GATE_VAR, _DIST_MAX, _DIST_TAU, _DIST_MIN, _TURN, _GRACE, _SETTLE = 21, 22, 23, 24, 25, 26, 27
 _N_COEF = 28
 
@@ -161,8 +175,9 @@ class QuaternionCoefficients:
     """Bias process noise, (rad/s)² per second."""
     w_motion: float
     w_vertical: float
-    w_rest: float
-    """Measurement variances of the motion, vertical and rest updates, (rad/s)²."""
+    rest_corr_s: float
+    """Measurement variances of the motion and vertical updates, (rad/s)²; the rest update's is
+    the gyro variance measured at rest times rest_corr_s / dt."""
     bias_clip_rad_s: float
     rest_gate2: float
     rest_gate_var: float
@@ -192,7 +207,7 @@ class QuaternionCoefficients:
             rest_acc_mps2=s.rest_acc_mps2, bias_p0=math.radians(s.bias_sigma_init_dps) ** 2,
             bias_v_per_s=v_step / dt, w_motion=w_motion,
             w_vertical=w_motion / max(s.bias_vertical_forgetting, 1e-10),
-            w_rest=p_rest ** 2 / v_step + p_rest, bias_clip_rad_s=math.radians(s.bias_clip_dps),
+            rest_corr_s=s.rest_noise_correlation_s, bias_clip_rad_s=math.radians(s.bias_clip_dps),
             rest_gate2=s.rest_gate ** 2, rest_gate_var=p_rest,
             disturbance_mps2=s.disturbance_mps2, turn_rate_rad_s=math.radians(s.turn_rate_dps),
             disturbance_tau_s=s.disturbance_tau_s,
@@ -207,7 +222,7 @@ class QuaternionCoefficients:
         a[_TAU], a[_REST_MIN], a[_REST_TAU] = self.tau_s, self.rest_min_s, self.rest_tau_s
         a[_REST_SHORT], a[_REST_GYR] = self.rest_short_tau_s, self.rest_gyro_rad_s
         a[_REST_ACC], a[_P0], a[_V] = self.rest_acc_mps2, self.bias_p0, self.bias_v_per_s
-        a[_W_MOTION], a[_W_VERT], a[_W_REST] = self.w_motion, self.w_vertical, self.w_rest
+        a[_W_MOTION], a[_W_VERT], a[_REST_CORR] = self.w_motion, self.w_vertical, self.rest_corr_s
         a[_CLIP], a[_GATE2], a[_DIST] = self.bias_clip_rad_s, self.rest_gate2, self.disturbance_mps2
         a[_DIST_MAX] = self.disturbance_max_s
         a[_DIST_TAU], a[_DIST_MIN] = self.disturbance_tau_s, self.disturbance_min_s
@@ -297,13 +312,14 @@ N_LP = 14
 # bias b, covariance P (row-major), the two low-pass stages s1, s2 and output y, their
 # snapshots at a turn's start, the rest and turn detectors' averages (long/short gyro and
 # accelerometer, the disturbance average), then the scalars (rest, steady, disturbance and
-# calm times, vertical rate, gravity seen when still, time of the last sample)
+# calm times, vertical rate, gravity seen when still, time of the last sample), the turn's
+# snapshot of b and P, the settle time, the gyro's variance about its long average
 _QG, _QC, _BS, _PS = 0, 4, 8, 11
 _S1, _S2, _Y, _SN1, _SN2, _SNY = 20, 34, 48, 62, 76, 90
 _RG, _RS, _RA, _RSA, _RD = 104, 107, 110, 113, 116
 _REST_T, _STEADY_T, _DIST_T, _CALM_T, _WZ, _GREF, _TPREV = range(119, 126)
-_SNB, _SNP, _SETTLE_T = 126, 129, 138
-STATE_SIZE = 139
+_SNB, _SNP, _SETTLE_T, _RV = 126, 129, 138, 139
+STATE_SIZE = 142
 
 
 @njit(cache=True, nogil=True)
@@ -356,6 +372,8 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
         state[_SNB + i] = b0[i]
         state[_SNP + 4 * i] = p0[i]
     state[_SETTLE_T] = np.inf if aligned else 0.0
+    for i in range(3):  # the largest deviation the rest detector accepts, until measured
+        state[_RV + i] = coef[_REST_GYR] ** 2 / 3.0
 
 
 @njit(cache=True, nogil=True)
@@ -402,6 +420,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     snapb = np.empty(3)
     snapp = np.empty(9)
     settle_time = state[_SETTLE_T]
+    rv = np.empty(3)
     # the state's arrays copied out by loops (a slice copy costs numba ~0.5 s of compile)
     for i in range(m):
         s1[i] = state[_S1 + i]
@@ -418,6 +437,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
         rsa[i] = state[_RSA + i]
         rd[i] = state[_RD + i]
         snapb[i] = state[_SNB + i]
+        rv[i] = state[_RV + i]
     for i in range(9):
         snapp[i] = state[_SNP + i]
     xin = np.empty(m)
@@ -450,6 +470,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
             rs[i] += als * (gyr[k, i] - rs[i])
             ra[i] += al * (acc[k, i] - ra[i])
             rsa[i] += als * (acc[k, i] - rsa[i])
+            rv[i] += al * ((gyr[k, i] - rg[i]) ** 2 - rv[i])
             dg += (rs[i] - rg[i]) ** 2
             da += (rsa[i] - ra[i]) ** 2
         steady = dg < coef[_REST_GYR] ** 2 and da < coef[_REST_ACC] ** 2
@@ -565,7 +586,8 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                     for j in range(3):
                         H[i, j] = 1.0 if i == j else 0.0
                     e[i] = rg[i] - b[i]
-                    w[i] = coef[_W_REST]
+                    # the gyro's variance there, white over rest_corr_s (1e-16: never zero)
+                    w[i] = (1e-16 if 1e-16 > rv[i] else rv[i]) * coef[_REST_CORR] / dt
                 update = True
             elif corrected:
                 for i in range(3):
@@ -615,6 +637,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
         state[_RSA + i] = rsa[i]
         state[_RD + i] = rd[i]
         state[_SNB + i] = snapb[i]
+        state[_RV + i] = rv[i]
     state[_REST_T] = rest_time
     state[_STEADY_T] = steady_time
     state[_DIST_T] = dist_time
@@ -654,6 +677,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     s1, s2 = ((1 - bq[0]) * x0, (bq[2] - bq[4]) * x0) if bq[0] > 0 else (x0.copy(), x0.copy())
     rg, rs, ra, rsa = gyr[0].copy(), gyr[0].copy(), acc0.copy(), acc0.copy()
     rd = acc0.copy()
+    rv = np.full(3, c.rest_gyro_rad_s ** 2 / 3.0)
     rest_time = 0.0
     steady_time = 0.0
     dist_time = 0.0
@@ -678,6 +702,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         rs = rs + als * (gyr[k] - rs)
         ra = ra + al * (acc[k] - ra)
         rsa = rsa + als * (acc[k] - rsa)
+        rv = rv + al * ((gyr[k] - rg) ** 2 - rv)
         steady = (np.sum((rs - rg) ** 2) < c.rest_gyro_rad_s ** 2
                   and np.sum((rsa - ra) ** 2) < c.rest_acc_mps2 ** 2)
         steady_time = steady_time + dt if steady else 0.0
@@ -736,7 +761,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             P = P + np.diag(np.where(grow, c.bias_v_per_s * dt + extra, 0.0))
             update: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (H, W, e)
             if at_rest:
-                update = np.eye(3), np.full(3, c.w_rest), rg - b
+                update = np.eye(3), np.maximum(rv, 1e-16) * c.rest_corr_s / dt, rg - b
             elif corr is not None and not disturbed and settle_time >= c.turn_settle_s:
                 Hm = y[3:12].reshape(3, 3)
                 em = np.concatenate([-corr / dt + y[12:14], [0.0]]) - Hm @ b
