@@ -589,7 +589,7 @@ def _write_json(p: Path, obj) -> Path:
 @pytest.mark.parametrize("args,needle", [
     (("simulate", "static", "-o", "{D}/z.mcap", "--duration", "1e12"), "604800 s (7 days)"),
     (("simulate", "static", "-o", "{D}/z.mcap", "--duration", "nan"), "must be positive"),
-    (("simulate", "static", "-o", "{D}/z.mcap", "--rate", "0"), "between 4 and 1000 Hz"),
+    (("simulate", "static", "-o", "{D}/z.mcap", "--rate", "0"), "between 3.906 (1 kHz / 256) and 1000 Hz"),
     (("simulate", "multi-position", "-o", "{D}/z.mcap", "--poses", "0"), "at least 1"),
     (("simulate", "static", "-o", "{D}/z.mcap", "--gaps", "-1"), "cannot be negative"),
     (("sweep", "{S}", "--gains", "0:1:1e-9"), "at most 1000 are swept"),

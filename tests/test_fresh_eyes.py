@@ -176,3 +176,68 @@ def test_export_frame_log_names_its_frame_and_works_for_an_imported_session(tmp_
     assert back.read_bytes() == session_csv.read_bytes()
     proc = run_cli("export", STATIC, "--frame", "log", "-o", tmp_path / "x.csv", check=False)
     assert_one_line_error(proc, "recorded in imucal's sensor frame", "drop --frame log")
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (("--source", "sim", "--address", "0x69"),
+     "--address does not apply to --source sim: it is for --source serial --format binary or "
+     "--source i2c"),
+    (("--source", "sim", "--port", "/dev/ttyUSB0"), "--port does not apply to --source sim"),
+    (("--source", "i2c", "--baud", "115200"), "--baud does not apply to --source i2c"),
+    (("--source", "i2c", "--format", "text"), "--format does not apply to --source i2c"),
+    (("--source", "serial", "--port", "/dev/null", "--format", "text", "--dlpf", "1"),
+     "--dlpf does not apply to --source serial --format text"),
+    (("--source", "serial", "--port", "/dev/null", "--scenario", "flight"),
+     "--scenario does not apply to --source serial"),
+    (("--source", "sim", "--poses", "8"),
+     "--poses does not apply to a capture without --guided: it is for --guided multi-position"),
+    (("--source", "sim", "--guided", "six-position", "--target-span", "5"),
+     "--target-span does not apply to --guided six-position"),
+])
+def test_capture_refuses_options_its_source_does_not_take(tmp_path, args, needle):
+    out = tmp_path / "c.mcap"
+    proc = run_cli("capture", *args, "--duration", "0.2", "-o", out, check=False)
+    assert_one_line_error(proc, needle)
+    assert proc.returncode == 2 and not out.exists()
+
+
+def test_capture_takes_the_options_of_its_source(tmp_path):
+    out = tmp_path / "c.mcap"
+    run_cli("capture", "--source", "sim", "--scenario", "flight", "--rate", "200", "--dlpf",
+            "2", "--accel-range", "8", "--speed", "20", "--duration", "0.5", "-o", out)
+    assert json.loads(run_cli("info", out, "--json").stdout)["config"]["accel_range_g"] == 8
+
+
+@pytest.mark.parametrize(("rate", "dlpf", "needle"), [
+    ("0.1", "3", "between 3.906 (1 kHz / 256) and 1000 Hz (the MPU-6050's rates with DLPF_CFG 3"),
+    ("2000", "3", "and 1000 Hz (the MPU-6050's rates with DLPF_CFG 3; DLPF_CFG 0 allows up to"),
+    ("9000", "0", "and 1000 Hz (the simulator computes 1000 samples/s)"),
+    ("nan", "3", "--rate nan is out of range"),
+])
+def test_capture_and_simulate_refuse_the_same_rates_in_the_same_words(tmp_path, rate, dlpf,
+                                                                     needle):
+    """capture accepted 0.1–8000 Hz whatever the DLPF, simulate 4–1000 Hz."""
+    cap = run_cli("capture", "--source", "sim", "--rate", rate, "--dlpf", dlpf, "--duration",
+                  "0.2", "-o", tmp_path / "c.mcap", check=False)
+    sim = run_cli("simulate", "static", "--rate", rate, "--dlpf", dlpf, "--duration", "1", "-o",
+                  tmp_path / "s.mcap", check=False)
+    assert_one_line_error(cap, needle)
+    assert_one_line_error(sim, needle)
+    assert cap.stderr == sim.stderr
+    if rate != "nan":  # a real sensor's source: the chip's range at its DLPF, in those words
+        chip = run_cli("capture", "--source", "i2c", "--bus", "99", "--rate", rate, "--dlpf",
+                       dlpf, "-o", tmp_path / "i.mcap", check=False)
+        assert_one_line_error(chip, "between 3.906 (1 kHz / 256) and "
+                              + ("8000 Hz" if dlpf == "0" else "1000 Hz"))
+
+
+def test_the_simulator_s_own_limit_is_one_message_for_both(tmp_path):
+    cap = run_cli("capture", "--source", "sim", "--rate", "2000", "--dlpf", "0", "--duration",
+                  "0.2", "-o", tmp_path / "c.mcap", check=False)
+    sim = run_cli("simulate", "static", "--rate", "2000", "--dlpf", "0", "--duration", "1",
+                  "-o", tmp_path / "s.mcap", check=False)
+    assert_one_line_error(cap, "and 1000 Hz (the simulator computes 1000 samples/s)")
+    assert cap.stderr == sim.stderr
+    # the slowest rate the chip runs at is taken by both
+    run_cli("simulate", "static", "--rate", "3.90625", "--duration", "10", "-o",
+            tmp_path / "slow.mcap")

@@ -36,6 +36,7 @@ class Guided(str, Enum):
 
 
 def capture_cmd(
+    ctx: typer.Context,
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write.",
                                          show_default=False)],
     source: Annotated[Source, typer.Option(help="serial (an Arduino over USB), i2c (Linux "
@@ -111,8 +112,20 @@ def capture_cmd(
         addr = int(address, 0)
     except ValueError:
         raise ImucalError(f"--address {address!r} is not a number (0x68 or 0x69)") from None
-    _check_bounds(baud=baud, rate=rate, duration=duration, speed=speed, poses=poses,
+    _check_bounds(baud=baud, duration=duration, speed=speed, poses=poses,
                   samples_per_pose=samples_per_pose)
+    # the one range of --rate (simulate's too): the chip's at this DLPF (a text sketch's DLPF
+    # is its own); the simulator's settings check it, with the simulator's own limit
+    sim_settings = None
+    if source_name == "sim":
+        from imucal.sim.simulator import SimSettings
+
+        sim_settings = SimSettings(scenario=scenario_name, rate_hz=rate,
+                                   accel_range_g=accel_range, gyro_range_dps=gyro_range,
+                                   dlpf_cfg=dlpf, duration_s=duration + 5 if duration else None)
+    else:
+        mpu6050.check_sample_rate(rate, None if fmt_name == "text" else dlpf)
+    _refuse_inapplicable(ctx, cap, source_name, fmt_name, guided_name)
     if output.exists() and output.suffix.lower() != ".mcap":
         raise ImucalError(f"{output} exists and is not a session; choose another name")
     if output.exists() and not force:
@@ -142,11 +155,8 @@ def capture_cmd(
     elif source_name == "i2c":
         src = I2CSource(bus, addr, accel_range, gyro_range, dlpf, rate)
     elif source_name == "sim":
-        from imucal.sim.simulator import SimSettings
-
-        src = SimSource(SimSettings(scenario=scenario_name, rate_hz=rate, accel_range_g=accel_range,
-                                    gyro_range_dps=gyro_range, dlpf_cfg=dlpf,
-                                    duration_s=duration + 5 if duration else None), speed)
+        assert sim_settings is not None
+        src = SimSource(sim_settings, speed)
     else:
         raise ImucalError("--source must be serial, i2c or sim")
 
@@ -206,10 +216,35 @@ def capture_cmd(
                   f"dropped, {stats.overflows} FIFO overflow(s), {stats.poses} pose(s); {how}")
 
 
-CAPTURE_BOUNDS = {"baud": (1, 4_000_000), "rate": (0.1, 8000.0), "duration": (0.001, 7 * 86400.0),
+CAPTURE_BOUNDS = {"baud": (1, 4_000_000), "duration": (0.001, 7 * 86400.0),
                   "speed": (0.01, 1000.0), "poses": (1, 200), "samples_per_pose": (1, 1_000_000)}
-"""Accepted ranges of capture's numeric options (a week at most; the MPU-6050 samples at up to
-8 kHz; the simulator runs at most 1000× real time)."""
+"""Accepted ranges of capture's numeric options (a week at most; the simulator runs at most
+1000× real time); --rate's is the chip's, :func:`imucal.mpu6050.check_sample_rate`."""
+
+
+_FLAGS = {"fmt": "--format"}
+
+
+def _refuse_inapplicable(ctx: typer.Context, cap, source: str, fmt: str,
+                         guided: str | None) -> None:
+    """An option given on the command line that the source (or the guided capture) does not
+    take is an error, not silently ignored (``capture --source sim --address 0x69``)."""
+    given = {name for name in ctx.params
+             if getattr(ctx.get_parameter_source(name), "name", "") == "COMMANDLINE"}
+    kind = f"serial {fmt}" if source == "serial" else source
+    for name, sources, guides in cap.inapplicable_settings(kind, given, guided):
+        flag = _FLAGS.get(name, "--" + name.replace("_", "-"))
+        if guides:
+            what = "a capture without --guided" if guided is None else f"--guided {guided}"
+            for_ = " or ".join(f"--guided {g}" for g in guides)
+        else:
+            what = f"--source {source}" + (f" --format {fmt}" if source == "serial" else "")
+            names = [f"--source {s}" if not s.startswith("serial ") else
+                     f"--source serial --format {s[7:]}" for s in sources]
+            if {"serial binary", "serial text"} <= set(sources):
+                names = ["--source serial", *names[2:]]
+            for_ = " or ".join(names)
+        raise ImucalError(f"{flag} does not apply to {what}: it is for {for_}; drop {flag}")
 
 
 def _check_bounds(**values) -> None:

@@ -16,6 +16,43 @@ from imucal.device.sources import Chunk, DeviceGone
 from imucal.session.model import Pose
 from imucal.session.writer import SessionWriter
 
+SOURCE_SETTINGS: dict[str, frozenset[str]] = {
+    "serial binary": frozenset({"port", "baud", "fmt", "rate", "accel_range", "gyro_range",
+                                "dlpf", "address"}),
+    "serial text": frozenset({"port", "baud", "fmt", "rate", "accel_range", "gyro_range"}),
+    "i2c": frozenset({"bus", "address", "rate", "accel_range", "gyro_range", "dlpf"}),
+    "sim": frozenset({"scenario", "speed", "rate", "accel_range", "gyro_range", "dlpf"}),
+}
+"""What each source is configured by (capture's parameter names): the imucal firmware takes
+the chip's ranges, DLPF, rate and I2C address; a text sketch configures the chip itself (the
+ranges only convert its counts); Linux I2C has a bus and an address; the simulator a scenario
+and a speed. A setting given for a source that does not take it is refused, not ignored."""
+
+GUIDED_SETTINGS: dict[str | None, frozenset[str]] = {
+    None: frozenset(),
+    "six-position": frozenset({"samples_per_pose"}),
+    "multi-position": frozenset({"poses", "samples_per_pose"}),
+    "warm-up": frozenset({"target_span"}),
+}
+"""The settings of each guided capture (None: an unguided one)."""
+
+
+def inapplicable_settings(source: str, given: set[str], guided: str | None = None
+                          ) -> list[tuple[str, list[str], list[str]]]:
+    """The settings in ``given`` that ``source`` ("serial binary", "serial text", "i2c",
+    "sim") or the ``guided`` capture does not take, each with the sources and the guided
+    captures that do take it."""
+    own = SOURCE_SETTINGS[source] | GUIDED_SETTINGS[guided]
+    out = []
+    for name in sorted(given):
+        if name in own:
+            continue
+        sources = [k for k, v in SOURCE_SETTINGS.items() if name in v]
+        guides = [k for k, v in GUIDED_SETTINGS.items() if k and name in v]
+        if sources or guides:
+            out.append((name, sources, guides))
+    return out
+
 
 @dataclass
 class CaptureStats:

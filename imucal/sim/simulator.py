@@ -181,8 +181,9 @@ class SimSettings:
             raise ImucalError(f"gyro range must be one of {mpu6050.GYRO_RANGES} deg/s")
         if self.dlpf_cfg not in mpu6050.DLPF_TABLE:
             raise ImucalError("DLPF setting must be 0..6")
-        if self.rate_hz is not None and not 4.0 <= self.rate_hz <= INTERNAL_RATE_HZ:
-            raise ImucalError("simulated rate must be between 4 and 1000 Hz")
+        if self.rate_hz is not None:  # the chip's range (capture's too), and the simulator's
+            mpu6050.check_sample_rate(self.rate_hz, self.dlpf_cfg, INTERNAL_RATE_HZ,
+                                      f"the simulator computes {INTERNAL_RATE_HZ:g} samples/s")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ImucalError("the simulated duration must be positive (seconds)")
         if (self.poses is not None and self.poses < 1) or (
