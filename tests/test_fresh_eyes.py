@@ -212,7 +212,7 @@ def test_capture_takes_the_options_of_its_source(tmp_path):
     ("0.1", "3", "between 3.906 (1 kHz / 256) and 1000 Hz (the MPU-6050's rates with DLPF_CFG 3"),
     ("2000", "3", "and 1000 Hz (the MPU-6050's rates with DLPF_CFG 3; DLPF_CFG 0 allows up to"),
     ("9000", "0", "and 1000 Hz (the simulator computes 1000 samples/s)"),
-    ("nan", "3", "--rate nan is out of range"),
+    ("nan", "3", "--rate nan: give a finite number"),  # the error boundary's check
 ])
 def test_capture_and_simulate_refuse_the_same_rates_in_the_same_words(tmp_path, rate, dlpf,
                                                                      needle):
