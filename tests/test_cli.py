@@ -147,10 +147,10 @@ def test_info_on_a_session_with_no_samples_agrees_with_json(tmp_path):
 
 
 @pytest.mark.parametrize(("args", "needle"), [
-    (["--time-constant", "inf"], "--time-constant must be a finite time"),
+    (["--time-constant", "inf"], "--time-constant inf: give a finite number"),
     (["--time-constant", "1e300"], "--time-constant must be a finite time"),
     (["--method", "compensation", "--time-constant", "nan"], "--time-constant"),
-    (["--method", "quaternion", "--tau", "inf"], "--tau must be a finite time"),
+    (["--method", "quaternion", "--tau", "inf"], "--tau inf: give a finite number"),
     (["--gain", "0.9", "--time-constant", "0.4"], "give --gain or --time-constant, not both"),
 ])
 def test_fuse_refuses_hostile_time_constants_and_both_gain_forms(args, needle):
@@ -170,7 +170,7 @@ def test_preflight_refuses_bad_latitude_and_model(tmp_path):
     ground = tmp_path / "ground.mcap"
     run_cli("simulate", "preflight", "-o", ground, "--duration", "30")
     out = tmp_path / "pf.json"
-    for args, needle in ((["--latitude", "nan"], "--latitude must be between -90 and 90"),
+    for args, needle in ((["--latitude", "nan"], "--latitude nan: give a finite number"),
                          (["--latitude", "100"], "--latitude must be between -90 and 90"),
                          (["--model", "9"], "--model 9 is for --method multi")):
         proc = run_cli("calibrate", ground, "--method", "preflight", *args, "-o", out,
@@ -214,7 +214,7 @@ def warm_session(tmp_path_factory):
 
 
 @pytest.mark.parametrize(("args", "needle"), [
-    (["--reference-temperature", "nan"], "--reference-temperature must be a temperature within"),
+    (["--reference-temperature", "nan"], "--reference-temperature nan: give a finite number"),
     (["--reference-temperature", "1e6"], "--reference-temperature must be a temperature within"),
     (["--reference-temperature", "60"], "outside the fitted range"),
     (["--bin-width", "1e300"], "--bin-width must be within"),

@@ -464,7 +464,7 @@ def test_capture_never_replaces_a_recording(tmp_path, capsys):
     (("--duration", "0"), "--duration 0 is out of range"),
     (("--speed", "0"), "--speed 0 is out of range"),
     (("--baud", "-1"), "--baud -1 is out of range"),
-    (("--rate", "nan"), "--rate nan is out of range"),
+    (("--rate", "nan"), "--rate nan: give a finite number"),
     (("--duration", "1e12"), "between 0.001 and 604800"),
 ])
 def test_capture_bounds(args, needle, tmp_path, capsys):
@@ -588,7 +588,7 @@ def _write_json(p: Path, obj) -> Path:
 
 @pytest.mark.parametrize("args,needle", [
     (("simulate", "static", "-o", "{D}/z.mcap", "--duration", "1e12"), "604800 s (7 days)"),
-    (("simulate", "static", "-o", "{D}/z.mcap", "--duration", "nan"), "must be positive"),
+    (("simulate", "static", "-o", "{D}/z.mcap", "--duration", "nan"), "--duration nan: give a finite number"),
     (("simulate", "static", "-o", "{D}/z.mcap", "--rate", "0"), "between 3.906 (1 kHz / 256) and 1000 Hz"),
     (("simulate", "multi-position", "-o", "{D}/z.mcap", "--poses", "0"), "at least 1"),
     (("simulate", "static", "-o", "{D}/z.mcap", "--gaps", "-1"), "cannot be negative"),

@@ -253,12 +253,14 @@ def _calibration_check(data: ImuData) -> list[str]:
 
 
 # ------------------------------------------------------------------------------ evaluation
-def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarray | None = None):
+def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarray | None = None,
+                 name: str = "the reference"):
     """Ground truth at the data's samples: the session's own, or a reference CSV interpolated
     (slerp) onto the sample times. Returns N×4 with NaN rows where unknown, or None."""
     if t_ref is None:
         return data.truth_q
     t = data.t
+    check_reference_time_unit(data, t_ref, name)
     q_ref = np.asarray(q_ref, float)
     i = np.clip(np.searchsorted(t_ref, t) - 1, 0, len(t_ref) - 2)
     span = t_ref[i + 1] - t_ref[i]
@@ -267,6 +269,29 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
     outside = (t < t_ref[0] - 1e-9) | (t > t_ref[-1] + 1e-9)
     q[outside] = np.nan
     return q
+
+
+REFERENCE_UNIT_RATIO = 100.0
+"""A reference lasting this many times the session, at under 1/this of its rate, has t in
+other units than seconds (milliseconds: 1000×)."""
+
+
+def check_reference_time_unit(data: ImuData, t_ref: np.ndarray, name: str) -> None:
+    """Refuse a reference (or attitude) CSV whose t is not in seconds: one in milliseconds
+    lasts 1000× the session at a 1000th of its rate, covers it completely, and would score the
+    whole session against its first milliseconds without a word. A long reference at its own
+    full rate (motion capture around a short IMU recording) passes."""
+    if data.n < 2 or len(t_ref) < 2:
+        return
+    span, ref_span = float(data.t[-1] - data.t[0]), float(t_ref[-1] - t_ref[0])
+    ref_rate = (len(t_ref) - 1) / ref_span if ref_span > 0 else math.inf
+    if span > 0 and ref_span > REFERENCE_UNIT_RATIO * span and \
+            ref_rate * REFERENCE_UNIT_RATIO < data.rate_hz:
+        raise ImucalError(
+            f"{name}: its t spans {t_ref[0]:.6g} … {t_ref[-1]:.6g} at {ref_rate:.3g} rows "
+            f"per unit, against the session's {data.t[0]:.6g} … {data.t[-1]:.6g} s at "
+            f"{data.rate_hz:.4g} Hz: t must be in seconds — if it is in milliseconds, divide "
+            "it by 1000 (microseconds: by 10⁶)")
 
 
 REFERENCE_COVERAGE_WARN = 0.9
@@ -296,7 +321,7 @@ def reference_coverage_warning(data: ImuData, q_ref: np.ndarray, name: str) -> s
 def attitude_on(data: ImuData, t_att: np.ndarray, q_att: np.ndarray, name: str) -> FuseResult:
     """An attitude computed elsewhere (an attitude CSV) on the data's samples (slerp); refused
     when its times do not cover the data's."""
-    q = reference_on(data, t_att, q_att)
+    q = reference_on(data, t_att, q_att, name)
     if q is None or np.isnan(q).any():
         raise ImucalError(f"{name}: its times do not cover the session's")
     return FuseResult("attitude file", q, None)

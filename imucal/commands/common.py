@@ -190,9 +190,12 @@ def load_reference(data: ImuData, reference: Path | None):
         _coverage(data, data.log_reference_q, f"{data.name}'s own attitude")
         return data.log_reference_q
     if reference is None:
-        return reference_on(data)
+        q = reference_on(data)
+        if q is not None:  # a damaged session may have lost some of its truth
+            _coverage(data, q, f"{data.name}'s ground truth")
+        return q
     t_ref, q_ref = read_reference_csv(reference)
-    q = reference_on(data, t_ref, q_ref)
+    q = reference_on(data, t_ref, q_ref, reference.name)
     _coverage(data, q, reference.name)
     return q
 
