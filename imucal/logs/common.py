@@ -115,11 +115,53 @@ class LogImu:
     """Every topic / message type the log holds (for `info` and for errors)."""
 
 
-def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[str]) -> Source:
+@dataclass(frozen=True)
+class LostSource:
+    """An IMU source the log holds but that cannot be read: its definition (a ULog format, a
+    DataFlash FMT record) is damaged, so its records do not decode or lack the IMU's fields."""
+
+    label: str
+    """As a Source's label would read (``sensor_combined``, ``IMU[0]``, ``ACC`` …)."""
+    topic: str
+    """The family --topic names (sensor_combined, sensor_accel, IMU, ACC …)."""
+    instance: int | None
+    """The instance --imu names; None when unknown (a damaged definition hides it)."""
+    reason: str
+    """What is wrong, e.g. ``no gyro_rad[3] field in its format definition (damaged
+    definition?)``."""
+    held: str = ""
+    """What it holds as far as known (``1298 samples at 200.0 Hz``, ``45 records``)."""
+
+    def matches(self, sel: SourceSelection) -> bool:
+        if sel.imu is not None and self.instance is not None and self.instance != sel.imu:
+            return False
+        if sel.topic is not None:
+            return sel.topic.strip() in (self.topic, self.label.split("[")[0])
+        return True
+
+    def describe(self) -> str:
+        held = f" ({self.held})" if self.held else ""
+        return f"{self.label}{held} cannot be read: {self.reason}"
+
+
+def _damage_listing(lost: list[LostSource]) -> str:
+    return "; ".join(x.describe() for x in lost)
+
+
+def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[str],
+           lost: list[LostSource] | None = None, damage: str = "") -> Source:
     """The source ``sel`` names, else the highest-rate one with both accelerometer and gyro
-    (physical instances before a combined stream at the same rate)."""
+    (physical instances before a combined stream at the same rate). ``lost`` are the sources
+    the log holds but that cannot be read, and ``damage`` what the reader found wrong with the
+    file (both word the errors: a damaged file is not a logger configuration to change)."""
+    lost = lost or []
     full = [s for s in sources if s.accel and s.gyro and s.samples > 0]
     if not full:
+        if lost or damage:
+            what = "; ".join(x for x in (damage, _damage_listing(lost)) if x)
+            raise ImucalError(f"{file}: the file is damaged ({what}): no IMU source with "
+                              "accelerometer and gyro could be read from it; use an undamaged "
+                              "copy of the log")
         listing = ", ".join(topics[:40]) + (" …" if len(topics) > 40 else "")
         raise ImucalError(f"{file}: no IMU data with both accelerometer and gyro (it holds: "
                           f"{listing or 'nothing'}); log the IMU topics and record again")
@@ -130,8 +172,26 @@ def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[
         avail = "; ".join(f"{s.label} ({s.samples} samples, {s.rate_hz:.1f} Hz)" for s in full)
         what = " ".join(x for x in (sel.topic and f"--topic {sel.topic}",
                                     sel.imu is not None and f"--imu {sel.imu}") if x)
+        hit = [x for x in lost if x.matches(sel)]
+        if hit:
+            raise ImucalError(f"{file}: {what} names a source that cannot be read: "
+                              f"{_damage_listing(hit)}; the readable ones: {avail}")
         raise ImucalError(f"{file}: no IMU source matches {what}; it has: {avail}")
     return max(pick, key=lambda s: (round(s.rate_hz, 1), s.samples))
+
+
+def lost_warning(lost: list[LostSource], src: Source, sel: SourceSelection) -> str | None:
+    """The warning for the sources skipped as unreadable: which were lost and why, and which
+    source is read instead (None when nothing was lost)."""
+    if not lost:
+        return None
+    default = sel.imu is None and sel.topic is None
+    other = [x.label for x in lost if x.instance is not None and src.instance is not None
+             and x.instance != src.instance]
+    also = f" — another sensor than {', '.join(other)}" if default and other else ""
+    how = "instead" if default else "(as selected)"
+    return (f"{_damage_listing(lost)}; reading {src.label} {how}, {src.samples} samples at "
+            f"{src.rate_hz:.1f} Hz{also}")
 
 
 def gap_counter(n: int, gaps: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import mmap
 import struct
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from imucal.errors import ImucalError
 from imucal.logs.common import (
     FRD_FRAME_NOTE,
     LogImu,
+    LostSource,
     Source,
     SourceSelection,
     choose,
@@ -30,6 +32,7 @@ from imucal.logs.common import (
     describe_stream,
     frd_ned_to_sensor_enu,
     frd_to_sensor,
+    lost_warning,
     placeholder_temperature,
 )
 
@@ -60,6 +63,99 @@ def _vec(d: dict, base: str) -> np.ndarray:
 
 def _xyz(d: dict) -> np.ndarray:
     return np.stack([d["x"], d["y"], d["z"]], axis=-1).astype(np.float64)
+
+
+def _arr(base: str, n: int) -> tuple[str, tuple[tuple[str, ...], ...]]:
+    return f"{base}[{n}]", (tuple(f"{base}[{i}]" for i in range(n)),)
+
+
+_STAMP = ("timestamp_sample", (("timestamp_sample",), ("timestamp",)))
+_FIFO = (("timestamp_sample", (("timestamp_sample",),)), ("samples", (("samples",),)),
+         ("dt", (("dt",),)), ("scale", (("scale",),)), ("x[…]", (("x[0]",),)),
+         ("y[…]", (("y[0]",),)), ("z[…]", (("z[0]",),)))
+NEEDS: dict[str, tuple[tuple[str, tuple[tuple[str, ...], ...]], ...]] = {
+    "sensor_combined": (("timestamp", (("timestamp",),)), _arr("gyro_rad", 3),
+                        _arr("accelerometer_m_s2", 3)),
+    "sensor_accel": (_STAMP, ("x", (("x",),)), ("y", (("y",),)), ("z", (("z",),))),
+    "sensor_gyro": (_STAMP, ("x", (("x",),)), ("y", (("y",),)), ("z", (("z",),))),
+    "sensor_accel_fifo": _FIFO,
+    "sensor_gyro_fifo": _FIFO,
+    "vehicle_attitude": (_STAMP, _arr("q", 4)),
+}
+"""The fields imucal reads of each topic: (the name as its definition gives it, the data
+columns of which one set must be there). A topic whose data lack one has a damaged format
+definition and is no IMU source (or no attitude)."""
+FAMILY = {"sensor_combined": "sensor_combined", "sensor_accel": "sensor_accel",
+          "sensor_gyro": "sensor_accel", "sensor_accel_fifo": "sensor_accel_fifo",
+          "sensor_gyro_fifo": "sensor_accel_fifo"}
+"""The source (--topic) each IMU topic belongs to."""
+MESSAGE_TYPES = frozenset(b"BFIMPQARDLCSO")
+"""The ULog message types (docs: the ULog file format); any other byte is lost sync."""
+
+
+def missing_field(d: dict, topic: str) -> str | None:
+    """The first field imucal needs that the topic's data lack (as its definition would name
+    it: ``gyro_rad[3]``), or None."""
+    for shown, options in NEEDS.get(topic, ()):
+        if not any(all(f in d for f in opt) for opt in options):
+            return shown
+    return None
+
+
+def bad_definition(ulog, topic: str) -> str:
+    """Why pyulog could not decode a topic's data, from its format definition."""
+    known = set(getattr(ulog, "_UNPACK_TYPES", {})) or {
+        "int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t", "int64_t",
+        "uint64_t", "float", "double", "bool", "char"}
+    fmt = ulog.message_formats.get(topic)
+    if fmt is None:
+        return "the log has no format definition for it (damaged definition?)"
+    for ftype, _n, fname in fmt.fields:
+        if ftype not in known and ftype not in ulog.message_formats:
+            return (f"its format definition names an unknown type {ftype!r} (field {fname}; "
+                    "damaged definition?)")
+    return "its data do not match its format definition (damaged definition?)"
+
+
+class Scan:
+    """A walk over a damaged ULog's messages (only when pyulog reports corruption): where the
+    message sequence first breaks, and how many data messages each subscription has."""
+
+    def __init__(self, data: bytes | mmap.mmap, starts: list[int]):
+        self.size = len(data)
+        self.break_at: int | None = None
+        self.before_data = True
+        self.subs: dict[int, tuple[str, int]] = {}
+        self.counts: dict[int, int] = {}
+        bounds = sorted(set(starts)) + [self.size]
+        for start, end in zip(bounds[:-1], bounds[1:], strict=True):
+            pos = start
+            while pos + 3 <= end:
+                size, kind = data[pos] | data[pos + 1] << 8, data[pos + 2]
+                if kind not in MESSAGE_TYPES or size == 0:
+                    if self.break_at is None:
+                        self.break_at = pos
+                    break
+                body = pos + 3
+                if body + size > end:
+                    break  # cut short (or a section its logger never finished)
+                if kind == 0x41 and size > 3:  # 'A': multi_id u8, msg_id u16, name
+                    mid = data[body + 1] | data[body + 2] << 8
+                    name = data[body + 3: body + size].decode("latin-1")
+                    self.subs[mid] = (name, data[body])
+                elif kind == 0x44 and size >= 2:  # 'D': msg_id u16, payload
+                    self.before_data = False
+                    mid = data[body] | data[body + 1] << 8
+                    self.counts[mid] = self.counts.get(mid, 0) + 1
+                elif kind == 0x4C:
+                    self.before_data = False
+                pos = body + size
+
+    def where(self) -> str:
+        if self.break_at is None:
+            return ""
+        part = "in the definitions, before any data" if self.before_data else "in the data"
+        return f"its message sequence breaks at byte {self.break_at} of {self.size}, {part}"
 
 
 def _t_sample(d: dict) -> np.ndarray:
@@ -172,6 +268,16 @@ def _logged_topics(path: Path) -> list[str]:
         return []
 
 
+def _scan(path: Path) -> Scan:
+    """:class:`Scan` of a ULog's sections (the first from the header, then each appended)."""
+    with open(path, "rb") as f:
+        starts = [16, *appended_offsets(f.read(64))]
+        if path.stat().st_size <= 16:
+            return Scan(b"", [0])
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+            return Scan(m, starts)
+
+
 def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
     """The selected IMU source of a ULog (see the module docstring)."""
     from pyulog import ULog
@@ -186,14 +292,51 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
                           "is damaged before its first data") from None
     notes: list[str] = []
     warns: list[str] = []
+    data: dict[tuple[str, int], dict] = {(d.name, d.multi_id): d.data for d in ulog.data_list}
+    lost: list[LostSource] = []
+
+    def lose(topic: str, inst: int, reason: str, held: str) -> None:
+        """A topic of an IMU source (or the attitude) that the log holds but cannot be read."""
+        if topic == "vehicle_attitude":
+            warns.append(f"vehicle_attitude ({held}) cannot be read: {reason}: the log's "
+                         "attitude reference is not read")
+        elif topic == "sensor_combined":
+            lost.append(LostSource(topic, topic, None, reason, held))
+        elif topic in FAMILY:
+            lost.append(LostSource(f"{topic}[{inst}]", FAMILY[topic], inst, reason, held))
+
+    def unreadable(d: dict, topic: str, inst: int) -> bool:
+        miss = missing_field(d, topic)
+        if miss is not None:
+            n = len(next(iter(d.values()), ()))
+            held = f"{n} messages"
+            if "timestamp" in d and n > 1:
+                held = f"{n} messages at {describe_stream(d['timestamp'] * 1e-6)[0]:.1f} Hz"
+            lose(topic, inst, f"no {miss} field in its format definition (damaged definition?)",
+                 held)
+        return miss is not None
+
+    damage = ""
     if ulog.file_corruption:
-        warns.append("the ULog is corrupt in places: pyulog skipped the damaged bytes and read "
-                     "on (samples there are missing, counted as gaps)")
+        scan = _scan(path)
+        lost_ids = len(set(getattr(ulog, "_missing_message_ids", ()) or ()) - set(scan.subs))
+        damage = ", and ".join(x for x in (
+            scan.where(),
+            lost_ids and f"the data of {lost_ids} logged message id(s) could not be attributed "
+                         "to a topic (their subscriptions lie in the damaged part)")
+            if x)
+        warns.append("the ULog is corrupt in places" + (f" ({damage})" if damage else "")
+                     + ": pyulog skipped the damaged bytes and read on (samples there are "
+                     "missing, counted as gaps)")
+        for mid, (topic, inst) in sorted(scan.subs.items()):
+            n = scan.counts.get(mid, 0)
+            if topic in NEEDS and n and (topic, inst) not in data:
+                lose(topic, inst, f"none of its data messages could be decoded: "
+                                  f"{bad_definition(ulog, topic)}", f"{n} messages")
     if not ulog.file_corruption and cut_short(path):
         warns.append("the file is cut short (the recording did not end cleanly): read up to "
                      "its last complete message")
     topics = sorted(ulog.message_formats)
-    data: dict[tuple[str, int], dict] = {(d.name, d.multi_id): d.data for d in ulog.data_list}
     sources: list[Source] = []
     streams: dict[int, tuple] = {}
 
@@ -201,7 +344,8 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         sources.append(src)
         streams[id(src)] = (t, a, g, temp)
 
-    if ("sensor_combined", 0) in data:
+    if ("sensor_combined", 0) in data and not unreadable(data[("sensor_combined", 0)],
+                                                         "sensor_combined", 0):
         d = data[("sensor_combined", 0)]
         t = d["timestamp"] * 1e-6
         ok = np.ones(t.size, bool)
@@ -219,6 +363,8 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         if topic != "sensor_accel" or ("sensor_gyro", inst) not in data:
             continue
         dg = data[("sensor_gyro", inst)]
+        if unreadable(d, "sensor_accel", inst) | unreadable(dg, "sensor_gyro", inst):
+            continue
         ta = _t_sample(d)
         t, a, g = _pair((ta, _xyz(d)), clean_aux(_t_sample(dg), _xyz(dg),
                                                  f"sensor_gyro[{inst}]", "gyro", warns))
@@ -243,6 +389,9 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
     for (topic, inst), d in sorted(data.items()):
         if topic != "sensor_accel_fifo" or ("sensor_gyro_fifo", inst) not in data:
             continue
+        if unreadable(d, "sensor_accel_fifo", inst) | \
+                unreadable(data[("sensor_gyro_fifo", inst)], "sensor_gyro_fifo", inst):
+            continue
         try:
             ta, a, dev_a = _unroll_fifo(d)
             tg, g, _ = _unroll_fifo(data[("sensor_gyro_fifo", inst)])
@@ -258,9 +407,11 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         add(Source("sensor_accel_fifo", inst, t.size, rate, True, True, temp is not None, dur,
                    gaps, ("sensor_accel_fifo", "sensor_gyro_fifo"), dev), t, a, g, temp)
 
-    if not any(s.accel and s.gyro and s.samples for s in sources):
+    if not any(s.accel and s.gyro and s.samples for s in sources) and not (lost or damage):
         topics = _logged_topics(path) or topics  # for the error: what the log does hold
-    src = choose(sources, sel, name, topics)
+    src = choose(sources, sel, name, topics, lost, damage)
+    if (w := lost_warning(lost, src, sel)) is not None:
+        warns.append(w)
     t, a, g, temp = streams[id(src)]
     if src.topic == "sensor_combined" and ("sensor_selection", 0) in data:
         sd = data[("sensor_selection", 0)]
@@ -287,7 +438,8 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         meta[f"rate_hz.{s.label}"] = f"{s.rate_hz:.3f}"
     att_t = att_q = None
     att_topic = ""
-    if ("vehicle_attitude", 0) in data:
+    if ("vehicle_attitude", 0) in data and not unreadable(data[("vehicle_attitude", 0)],
+                                                          "vehicle_attitude", 0):
         d = data[("vehicle_attitude", 0)]
         q = np.stack([d[f"q[{i}]"] for i in range(4)], axis=-1).astype(np.float64)
         ok = np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
