@@ -28,6 +28,7 @@ from imucal.errors import ImucalError
 from imucal.logs.common import (
     FRD_FRAME_NOTE,
     LogImu,
+    LostSource,
     Source,
     SourceSelection,
     choose,
@@ -36,6 +37,7 @@ from imucal.logs.common import (
     euler_deg_to_q,
     frd_ned_to_sensor_enu,
     frd_to_sensor,
+    lost_warning,
 )
 
 HEAD = b"\xa3\x95"
@@ -81,6 +83,8 @@ class _Records:
         self.notes = notes
         self.warns = warns
         self._cache: dict[str, dict[str, np.ndarray] | None] = {}
+        self.failed: dict[str, tuple[int, int, str]] = {}
+        """Types whose records could not be decoded: name → (records, first offset, why)."""
         self.cut = ""
         """The type of the record the file ends inside ("?" unknown), set by check_end."""
 
@@ -121,21 +125,35 @@ class _Records:
         self._cache[name] = out
         return out
 
+    def _fail(self, name: str, ofs: np.ndarray, why: str) -> None:
+        self.failed[name] = (int(ofs.size), int(ofs.min()) if ofs.size else -1, why)
+
+    def held(self, name: str) -> str:
+        """How many records of a type, and where the first is (for the damage warnings)."""
+        if name in self.failed:
+            n, first, _ = self.failed[name]
+        else:
+            ofs = self.offsets(name)
+            n, first = int(ofs.size), int(ofs.min()) if ofs.size else -1
+        return f"{n} record{'s' * (n != 1)}, the first at byte {first}"
+
     def _decode(self, name: str) -> dict[str, np.ndarray] | None:
         mtype = self.r.name_to_id.get(name)
         if mtype is None or not self.r.counts[mtype]:
             return None
         fmt = self.r.formats[mtype]
+        ofs = self.offsets(name)
         try:
             dtype = np.dtype([(c, _DTYPES[f]) for c, f in zip(fmt.columns, fmt.format,
                                                                strict=True)])
-        except (KeyError, ValueError):
-            self.notes.append(f"{name}: format {fmt.format!r} not understood; skipped")
+        except (KeyError, ValueError, TypeError):
+            self._fail(name, ofs, f"its FMT record's format {fmt.format!r} (columns "
+                                  f"{','.join(fmt.columns)!r}) is not understood")
             return None
         if dtype.itemsize != fmt.len - 3:
-            self.notes.append(f"{name}: FMT length {fmt.len} does not match its format; skipped")
+            self._fail(name, ofs, f"its FMT record gives a length of {fmt.len} bytes, its "
+                                  f"format {fmt.format!r} makes {dtype.itemsize + 3}")
             return None
-        ofs = self.offsets(name)
         whole = ofs + fmt.len <= self.buf.size
         if not whole.all():
             if self.cut != name:  # else check_end has said so
@@ -167,6 +185,38 @@ def _pair(ta, a, tg, g):
     return ta, a, np.stack([np.interp(ta, tg, g[:, i]) for i in range(3)], axis=-1), inside
 
 
+def unusable(d: dict, numeric: tuple[str, ...], times: tuple[str, ...] = ()) -> str | None:
+    """Why records decoded from a damaged FMT record cannot be used: a field imucal reads is
+    missing (its name damaged) or is not a number (its type letter damaged); None if usable.
+    ``times``: one of these is the sample time."""
+    if times and not any(c in d for c in times):
+        return f"no {' or '.join(times)} field in its FMT record"
+    for c in (*numeric, *(c for c in times if c in d)):
+        if c not in d:
+            return f"no {c} field in its FMT record"
+        if not np.issubdtype(d[c].dtype, np.number):
+            return f"its FMT record gives {c} a text type, not a number"
+    return None
+
+
+SOURCE_TYPES = {"IMU": ("IMU", 0), "IMU2": ("IMU", 1), "IMU3": ("IMU", 2), "ACC": ("ACC", 0),
+                "ACC1": ("ACC", 0), "ACC2": ("ACC", 1), "ACC3": ("ACC", 2), "GYR": ("ACC", 0),
+                "GYR1": ("ACC", 0), "GYR2": ("ACC", 1), "GYR3": ("ACC", 2),
+                "ISBH": ("ISBH", None), "ISBD": ("ISBH", None)}
+"""The message types of each IMU source (--topic) and their instance (--imu) when the type is
+one instance; a type with an ``I`` field holds every instance."""
+_IMU_FIELDS = ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ")
+
+
+def _lost(recs: _Records, name: str, reason: str, inst: int | None = None) -> LostSource:
+    topic, one = SOURCE_TYPES[name]
+    mtype = recs.r.name_to_id.get(name)
+    if inst is None and mtype is not None and "I" not in recs.r.formats[mtype].columns:
+        inst = one
+    return LostSource(f"{name}[{inst}]" if inst is not None else name, topic, inst,
+                      f"{reason} (damaged FMT record?)", recs.held(name))
+
+
 def _instances(recs: _Records, base: str) -> list[tuple[int, str, dict]]:
     """(instance, message name, records) for IMU-like messages: one message with an ``I``
     field, or the numbered ones (IMU, IMU2, IMU3 / ACC1, ACC2 …)."""
@@ -187,11 +237,20 @@ def _instances(recs: _Records, base: str) -> list[tuple[int, str, dict]]:
     return out
 
 
-def _batches(recs: _Records) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
-    """ISBH/ISBD batch-sampler data: (sensor type 0 accel / 1 gyro, instance) → (t_s, N×3)."""
+def _batches(recs: _Records, lost: list[LostSource],
+             ) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
+    """ISBH/ISBD batch-sampler data: (sensor type 0 accel / 1 gyro, instance) → (t_s, N×3);
+    ``lost`` is told when their records are unusable."""
     h, d = recs.get("ISBH"), recs.get("ISBD")
     if h is None or d is None:
         return {}
+    for nm, rec, need in (("ISBH", h, ("N", "type", "instance", "mul", "smp_cnt", "smp_rate",
+                                       "SampleUS")),
+                          ("ISBD", d, ("N", "seqno", "x", "y", "z"))):
+        why = unusable(rec, need)
+        if why is not None:
+            lost.append(_lost(recs, nm, why))
+            return {}
     k = np.searchsorted(h["_offset"], d["_offset"]) - 1  # the header each data record follows
     ok = (k >= 0) & (h["N"][np.clip(k, 0, None)] == d["N"])
     if not ok.all():
@@ -279,11 +338,14 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         sources.append(src)
         streams[id(src)] = (t, a, g, temp)
 
+    lost: list[LostSource] = []
     for inst, nm, d in _instances(recs, "IMU"):
-        if not {"GyrX", "AccX", "TimeUS"} <= set(d):
+        why = unusable(d, _IMU_FIELDS, ("TimeUS",))
+        if why is not None:
+            lost.append(_lost(recs, nm, why, inst))
             continue
         t = d["TimeUS"] * 1e-6
-        temp = d["T"].astype(float) if "T" in d else None
+        temp = d["T"].astype(float) if "T" in d and unusable(d, ("T",)) is None else None
         rate, dur, gaps = describe_stream(t)
         add(Source("IMU", inst, t.size, rate, True, True, temp is not None, dur, gaps, (nm,)),
             t, _vec(d, "Acc"), _vec(d, "Gyr"), temp)
@@ -291,13 +353,22 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
     gyrs = {i: (nm, d) for i, nm, d in _instances(recs, "GYR")}
     for inst in sorted(set(accs) & set(gyrs)):
         (na, da), (ng, dg) = accs[inst], gyrs[inst]
+        bad = [(n_, w) for n_, w in ((na, unusable(da, _IMU_FIELDS[3:], ("SampleUS", "TimeUS"))),
+                                     (ng, unusable(dg, _IMU_FIELDS[:3], ("SampleUS", "TimeUS"))))
+               if w is not None]
+        if bad:
+            lost.extend(_lost(recs, n_, w, inst) for n_, w in bad)
+            continue
         ta = (da["SampleUS"] if "SampleUS" in da else da["TimeUS"]) * 1e-6
         tg = (dg["SampleUS"] if "SampleUS" in dg else dg["TimeUS"]) * 1e-6
         t, a, g, _ = _pair(ta, _vec(da, "Acc"), *clean_aux(tg, _vec(dg, "Gyr"), ng, "gyro", warns))
         rate, dur, gaps = describe_stream(t)
         add(Source("ACC", inst, t.size, rate, True, True, False, dur, gaps, (na, ng)),
             t, a, g, None)
-    batches = _batches(recs)
+    batches = _batches(recs, lost)
+    for nm, (_n, _first, why) in sorted(recs.failed.items()):  # types that did not decode
+        if nm in SOURCE_TYPES:
+            lost.append(_lost(recs, nm, why))
     for (kind, inst), (ta, a) in sorted(batches.items()):
         if kind != 0 or (1, inst) not in batches:
             continue
@@ -308,7 +379,9 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
             t, a2, g2, None)
 
     topics = recs.names
-    src = choose(sources, sel, name, topics)
+    src = choose(sources, sel, name, topics, lost)
+    if (w := lost_warning(lost, src, sel)) is not None:
+        warns.append(w)
     t, a, g, temp = streams[id(src)]
     if temp is None:  # the raw streams carry no temperature: that of the same IMU instance
         imu = next((s for s in sources if s.topic == "IMU" and s.instance == src.instance
@@ -322,7 +395,8 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
                 notes.append(f"temperature from {imu.label}, interpolated onto the samples")
     meta = {"format": "ArduPilot DataFlash", "source": src.label}
     msg = recs.get("MSG")
-    if msg is not None and len(msg["Message"]):
+    if msg is not None and "Message" in msg and msg["Message"].dtype.kind == "S" and \
+            len(msg["Message"]):
         texts = [m.split(b"\0")[0].decode("latin-1") for m in msg["Message"][:8]]
         meta["firmware"] = next((x for x in texts if x.startswith(("Ardu", "APM"))), texts[0])
         board = [x for x in texts if x and not x.startswith(("Ardu", "APM"))]
@@ -330,14 +404,20 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
             meta["messages"] = " | ".join(board[:4])
     parm = recs.get("PARM")
     last: dict[str, float] = {}
-    if parm is not None:
+    if parm is not None and "Name" in parm and parm["Name"].dtype.kind == "S" and \
+            unusable(parm, ("Value",)) is None:
         names = [n.split(b"\0")[0].decode("latin-1") for n in parm["Name"]]
-        last = dict(zip(names, parm["Value"].tolist(), strict=True))
+        values = [float(v) for v in parm["Value"].tolist()]
+        last = {k: v for k, v in zip(names, values, strict=True) if math.isfinite(v)}
         for p in PARAMETERS:
             if p in last:
                 meta[f"param.{p}"] = f"{last[p]:g}"
+    elif parm is not None:
+        warns.append(f"PARM ({recs.held('PARM')}) cannot be read: no Name text and Value "
+                     "number in its FMT record (damaged FMT record?): the log's parameters "
+                     "(AHRS_TRIM_X/Y among them) are not read")
     tus = [r["TimeUS"] for n in ("IMU", "ATT", "GPS", "BARO") if (r := recs.get(n)) is not None
-           and "TimeUS" in r and len(r["TimeUS"])]
+           and unusable(r, (), ("TimeUS",)) is None and len(r["TimeUS"])]
     if tus:
         span = (max(int(x.max()) for x in tus) - min(int(x.min()) for x in tus)) * 1e-6
         meta["log_duration_s"] = f"{span:.3f}"
@@ -347,18 +427,35 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
     att_topic = ""
     att = recs.get("ATT")
     ahr = recs.get("AHR2")
-    if att is not None and {"Roll", "Pitch", "Yaw"} <= set(att):
+    euler = ("Roll", "Pitch", "Yaw")
+    att_why = unusable(att, euler, ("TimeUS",)) if att is not None else None
+    ahr_why = None
+    if ahr is not None:
+        ahr_why = unusable(ahr, ("Q1", "Q2", "Q3", "Q4"), ("TimeUS",))
+        if ahr_why is not None and unusable(ahr, euler, ("TimeUS",)) is None:
+            ahr_why = None
+    if att is not None and att_why is None:
         att_t = att["TimeUS"] * 1e-6
         att_q = frd_ned_to_sensor_enu(euler_deg_to_q(att["Roll"], att["Pitch"], att["Yaw"]))
         att_topic = "ATT"
-    elif ahr is not None:
+    elif ahr is not None and ahr_why is None:
         att_t = ahr["TimeUS"] * 1e-6
-        if {"Q1", "Q2", "Q3", "Q4"} <= set(ahr):
+        if unusable(ahr, ("Q1", "Q2", "Q3", "Q4")) is None:
             q = np.stack([ahr["Q1"], ahr["Q2"], ahr["Q3"], ahr["Q4"]], axis=-1).astype(float)
         else:
             q = euler_deg_to_q(ahr["Roll"], ahr["Pitch"], ahr["Yaw"])
         att_q = frd_ned_to_sensor_enu(q)
         att_topic = "AHR2"
+    for nm, why in (("ATT", att_why), ("AHR2", ahr_why)):
+        if why is not None:
+            warns.append(f"{nm} ({recs.held(nm)}) cannot be read: {why} (damaged FMT record?)"
+                         + (f"; the attitude reference is {att_topic}'s" if att_topic else
+                            ": the log's attitude reference is not read"))
+    for nm, (_n, _first, why) in sorted(recs.failed.items()):
+        if nm not in SOURCE_TYPES:
+            warns.append(f"{nm} ({recs.held(nm)}) cannot be read: {why} (damaged FMT "
+                         "record?)" + (f"; the attitude reference is {att_topic}'s"
+                                       if nm in ("ATT", "AHR2") and att_topic else ""))
     trim = (last.get("AHRS_TRIM_X", 0.0), last.get("AHRS_TRIM_Y", 0.0))
     if att_q is not None and any(trim):
         att_q = _untrimmed(att_q, *trim)
