@@ -6,14 +6,30 @@ Targets: ``info`` ≤ 0.4 s, ``fuse`` / ``calibrate`` of a sample log ≤ 0.8 s 
 run ≤ 1.3× its warm run. On a loaded machine the absolute times are indicative; the ratio to the
 bare interpreter measured alongside is the steadier figure.
 
-    python bench/bench_startup.py [--repeat R] [--skip-demo]
+    python bench/bench_startup.py [--repeat R] [--skip-demo] [--skip-install] [--demo-rounds D]
 For where the time goes: python -X importtime -m imucal info <log> 2>&1 | sort -t'|' -k2 -n
+
+The demo's first run is measured twice: from a wheel built from this tree (``pip wheel``, as
+``pip install .`` builds it: setup.py compiles every kernel into the wheel's cache,
+imucal/_warmup.py) and installed into a fresh folder — what the README's install command
+gives — and with an empty numba cache (``NUMBA_CACHE_DIR``), what an editable install, a wheel
+from another machine or another numba gets. Each line counts the kernels the first run compiled.
+
+Measured 2026-12-13 (2 cores, load average 11-13, so wall times are 4-5× an idle machine's;
+CPU seconds are the steadier figure): the wheel build 42.5 s wall with its warm-up (48 kernel
+signatures cached); installed wheel first 41.4 s wall / 9.8 s CPU, warm 41.9 / 10.0: 0.99×
+wall, 0.98× CPU, 0 kernels compiled. Without the installed cache first 65.9 / 18.3, warm
+45.8 / 10.3: 1.44× wall, 1.77× CPU, 18 kernels compiled (before issue 19's work on it: 27.1 s
+first vs 9.0 s warm, 3.01×; 27 s of numba compiling, now 16 s — the quaternion filter's ≈ 10 s
+the largest part).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -33,10 +49,40 @@ ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
 def wall(cmd: list[str], env: dict | None = None) -> float:
+    return timed(cmd, env)[0]
+
+
+def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None
+          ) -> tuple[float, float]:
+    """(wall, CPU) seconds of a child process: the CPU time (user + system, all its threads)
+    is the steadier figure on a machine other processes load."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True,
-                   env=env or ENV)
-    return time.perf_counter() - t0
+                   env=env or ENV, cwd=cwd)
+    t = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return t, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def cached_kernels(folder: Path) -> int:
+    """numba's cache entries (one file per kernel and signature) below ``folder``."""
+    return sum(1 for _ in folder.rglob("*.nbc"))
+
+
+def install_wheel(work: Path) -> tuple[Path, float]:
+    """The package as ``pip install .`` installs it: a wheel built from the source tree (with
+    its build's warm-up, setup.py) and installed without dependencies into a folder that goes
+    first on PYTHONPATH (the benchmark's interpreter has them); the build's wall time."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(ROOT), "-w",
+                    str(work / "wheel")], check=True, env=ENV, stdout=subprocess.DEVNULL)
+    build = time.perf_counter() - t0
+    wheel = next((work / "wheel").glob("imucal_cli-*.whl"))
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target",
+                    str(work / "site"), str(wheel)], check=True, env=ENV,
+                   stdout=subprocess.DEVNULL)
+    return work / "site", build
 
 
 def load() -> str:
@@ -50,6 +96,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--skip-demo", action="store_true")
+    ap.add_argument("--skip-install", action="store_true",
+                    help="no wheel build: the demo without the installed cache only")
+    ap.add_argument("--demo-rounds", type=int, default=1)
     a = ap.parse_args()
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
@@ -85,12 +134,41 @@ def main() -> None:
                   f"{min(ts) / bare:4.1f}× bare" + (f"  (target ≤ {target} s)" if target else ""))
         if a.skip_demo:
             return
-        cache = work / "numba-cache"
-        env = {**ENV, "NUMBA_CACHE_DIR": str(cache)}
-        first = wall([py, "-m", "imucal", "demo", "-o", str(work / "d1")], env)
-        warm = wall([py, "-m", "imucal", "demo", "-o", str(work / "d2")], env)
-        print(f"  demo first run (empty numba cache) {first:6.2f} s, warm {warm:6.2f} s: "
-              f"{first / warm:.2f}×  (target ≤ 1.3; {load()})")
+        demo = [py, "-m", "imucal", "demo", "-o"]
+        site = None
+        if not a.skip_install:
+            site, build = install_wheel(work)
+            print(f"  pip wheel (build with the kernels' warm-up): {build:.1f} s, "
+                  f"{cached_kernels(site)} cached kernels installed ({load()})")
+        print(f"demo: wall / CPU seconds, the first run then the warm one, interleaved "
+              f"({a.demo_rounds} round(s))")
+        for r in range(a.demo_rounds):
+            # without the installed cache: an empty numba cache (NUMBA_CACHE_DIR), as an
+            # editable install, a read-only one or another CPU has it
+            cache = work / f"numba-cache-{r}"
+            env = {**ENV, "NUMBA_CACHE_DIR": str(cache)}
+            runs = {"no installed cache": [(demo + [str(work / f"a{r}-{i}")], env, None)
+                                           for i in range(2)]}
+            if site is not None:  # as installed: the wheel's own cache beside its sources
+                fresh = work / f"site-{r}"
+                shutil.copytree(site, fresh)
+                env_i = {k: v for k, v in ENV.items() if k != "NUMBA_CACHE_DIR"}
+                env_i["PYTHONPATH"] = str(fresh)
+                runs["installed wheel"] = [(demo + [str(work / f"b{r}-{i}")], env_i, work)
+                                           for i in range(2)]
+            res: dict[str, list[tuple[float, float]]] = {k: [] for k in runs}
+            compiled = {}
+            for i in range(2):
+                for k, cmds in runs.items():
+                    before = cached_kernels(fresh) if k == "installed wheel" else 0
+                    res[k].append(timed(*cmds[i]))
+                    if i == 0:
+                        compiled[k] = (cached_kernels(fresh) - before if k == "installed wheel"
+                                       else cached_kernels(cache))
+            for k, ((fw, fc), (ww, wc)) in res.items():
+                print(f"  {k:20s} first {fw:6.2f} / {fc:6.2f} s, warm {ww:6.2f} / {wc:6.2f} s:"
+                      f" {fw / ww:.2f}× wall, {fc / wc:.2f}× CPU  (target ≤ 1.3); kernels the "
+                      f"first run compiled: {compiled[k]}  ({load()})")
 
 
 if __name__ == "__main__":

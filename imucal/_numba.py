@@ -20,6 +20,12 @@ rounding, a test beside it keeps them equal); it then decides at every call, als
 compiled, so a result depends only on the input and the caller, not on what ran before in the
 process. ``IMUCAL_JIT=always`` in the environment turns it off (every kernel compiled).
 
+The package build compiles every kernel ahead (``imucal/_warmup.py``, which ``setup.py`` runs
+on the built modules), so that ``pip install .`` installs numba's cache beside the sources and
+a first run loads the kernels instead of compiling them; where numba cannot use that cache
+(another CPU, numba or Python, an editable install), a kernel compiles at its first call as
+before.
+
 ``cache=True`` needs somewhere to write: beside the source (``__pycache__``) or in the user's
 cache folder. A service account with a read-only installation and HOME has neither, and numba
 then refuses to compile at all ("cannot cache function …"); here the kernel is compiled without

@@ -152,3 +152,39 @@ def test_short_attitude_csv_without_numba(tmp_path):
     assert proc.stderr.strip().splitlines()[-1] == "False"
     assert out.read_text().splitlines()[0] == "t,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz"
     assert len(out.read_text().splitlines()) == 6000
+
+
+_WARMUP_COVERAGE = """
+import importlib, json, sys
+from pathlib import Path
+import imucal._numba as nb
+root = Path(sys.argv[1])
+every = []
+for path in sorted(root.rglob("*.py")):
+    if "@njit" in path.read_text():
+        mod = importlib.import_module(".".join(path.relative_to(root.parent).with_suffix("").parts))
+        every += [v.py_func.__module__ + "." + v.py_func.__name__ for v in vars(mod).values()
+                  if isinstance(v, nb.LazyKernel)]
+nb._compile = lambda f, args, kwargs: f  # record the compiles, run the kernels as Python
+compiled = []
+orig = nb.LazyKernel.compiled
+def compiled_(self):
+    compiled.append(self.py_func.__module__ + "." + self.py_func.__name__)
+    return orig(self)
+nb.LazyKernel.compiled = compiled_
+from imucal import _warmup
+_warmup.compile_kernels(n=600)
+print(json.dumps([sorted(set(every)), sorted(set(compiled))]))
+"""
+
+
+def test_the_warm_up_compiles_every_kernel(tmp_path):
+    """imucal._warmup (which the package build runs, setup.py) reaches every compiled kernel of
+    the package, so that a kernel added later is not left out of the installed cache (which
+    argument types it compiles them for, bench/bench_startup.py checks: the demo's first run
+    after an install compiles nothing). The kernels run as Python here, nothing is compiled."""
+    proc = subprocess.run([sys.executable, "-c", _WARMUP_COVERAGE, str(ROOT / "imucal")],
+                          capture_output=True, text=True, timeout=600, check=True)
+    every, compiled = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert len(every) > 30
+    assert sorted(set(every) - set(compiled)) == []
