@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from conftest import ROOT, SHARED_DATA, run_cli
 
-from imucal.io.load import config_doubt
+from imucal.io.load import config_doubt, dead_sensor_doubt
 from imucal.session.reader import read_session
 from imucal.sim.scenarios import SCENARIOS
 from imucal.sim.simulator import SimSettings, simulate
@@ -45,7 +45,8 @@ def test_no_doubt_about_any_simulated_scenario(tmp_path, scenario):
         else {"duration_s": 20.0}
     path = tmp_path / "s.mcap"
     simulate(SimSettings(scenario=scenario, seed=7, **kw)).write(path)
-    assert config_doubt(read_session(path)) is None
+    session = read_session(path)
+    assert config_doubt(session) is None and dead_sensor_doubt(session) is None
 
 
 LOGS = SHARED_DATA / "flight_logs"
@@ -57,4 +58,5 @@ LOGS = SHARED_DATA / "flight_logs"
 def test_no_doubt_about_imported_flight_logs(tmp_path, log):
     out = tmp_path / "imported.mcap"
     run_cli("import", LOGS / log, "-o", out)
-    assert config_doubt(read_session(out)) is None
+    session = read_session(out)
+    assert config_doubt(session) is None and dead_sensor_doubt(session) is None

@@ -71,8 +71,9 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
             session = read_session(path)
         data = from_session(session)
         found = [str(w.message) for w in caught]
-        if (doubt := config_doubt(session)) is not None:
-            found.append(f"{path.name}: {doubt}")
+        for doubt in (dead_sensor_doubt(session), config_doubt(session)):
+            if doubt is not None:
+                found.append(f"{path.name}: {doubt}")
         data.notes.extend(found)
         data.load_warnings.extend(found)
         if session.samples == 0:
@@ -100,6 +101,30 @@ GRAVITY_BAND_G = (0.7, 1.4)
 """At rest the accelerometer reads 1 g; a range off by a factor of two reads 0.5 or 2 g."""
 DOUBT_SUBSAMPLE = 8192
 """Samples :func:`config_doubt` looks at (evenly spread), so it costs nothing on long sessions."""
+
+
+def dead_sensor_doubt(session: Session) -> str | None:
+    """Whether the accelerometer or the gyro gave the same counts in every sample: no sensor
+    does (its noise alone moves the counts by several), but an unpowered chip, a stuck I2C bus
+    or a wrong address reads constant registers (often all zero). Looks at the same even
+    subsample as :func:`config_doubt`; None when both sensors vary (or too few samples)."""
+    import numpy as np
+
+    n = session.samples
+    if n < 10:
+        return None
+    raw = session.raw[:: max(1, n // DOUBT_SUBSAMPLE)]
+    dead = [name for name, cols in (("accelerometer", slice(0, 3)), ("gyro", slice(4, 7)))
+            if not np.ptp(raw[:, cols], axis=0).any()]
+    if not dead:
+        return None
+    what = " and the ".join(dead)
+    values = ", ".join(f"{name} {raw[0, cols].tolist()}" for name, cols in
+                       (("accelerometer", slice(0, 3)), ("gyro", slice(4, 7)))
+                       if name in dead)
+    return (f"the {what} read the same counts in every sample ({values}): the sensor is not "
+            "measuring (unpowered, a stuck I2C bus, or another device at its address); check "
+            "the wiring and record again — nothing in these samples is a measurement")
 
 
 def config_doubt(session: Session) -> str | None:
