@@ -13,12 +13,16 @@ recording, :func:`blend_weight`):
     other's (by inverse variance, :func:`pass_weights`: a pass that starts in motion counts
     once its low-pass has forgotten its start).
 
-The offline bias trajectory is a two-filter smoother of the quaternion filter's Kalman bias
-estimate: the filter run forward, and backward in time (each starting from an alignment when
-its end of the recording is still), their estimates combined with inverse-variance weights, so
-the bias at every sample uses the whole recording and has a σ. A pass that starts in motion
-(no alignment: from the prior, zero ± σ_init) learns nothing until its low-pass has settled
-(QuaternionFilterSettings.turn_settle_s).
+The offline bias trajectory: the quaternion filter run forward, and backward in time (each
+starting from an alignment when its end of the recording is still) finds the rests (its rest
+detector and gate) and the coordinated turns; the bias is then the drift smoother's
+(:mod:`imucal.algo.attitude.drift_smoother`): a Kalman smoother of the tilt drift of the
+gyro-integrated frame and of the rests over the whole recording, with the bias' temperature
+coefficient as a state when there is a temperature — so the heading is integrated with the
+bias that the data before and after each instant support. Without it (``drift=None``) the
+two passes' Kalman bias estimates combined with inverse-variance weights (a pass that starts
+in motion, from the prior zero ± σ_init, learns nothing until its low-pass has settled,
+QuaternionFilterSettings.turn_settle_s).
 
 Coordinated turns (as the quaternion filter detects them, forward or backward) are left out of
 both estimates' accelerometer.
@@ -35,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imucal.algo.attitude import kernels
+from imucal.algo.attitude.drift_smoother import DEFAULT_DRIFT, DriftSmootherSettings, drift_bias
 from imucal.algo.attitude.gyro_integration import strapdown
 from imucal.algo.attitude.offline_bias import still_start
 from imucal.algo.attitude.quaternion_filter import (
@@ -61,7 +66,10 @@ class SmootherSettings:
     """Uncertainty of the gyro's scale and cross-axis terms (fraction) that blend_weight
     assumes: it turns rotation into drift of frame I."""
     bias: QuaternionFilterSettings = QuaternionFilterSettings()
-    """The filter whose Kalman bias estimate, run both ways, gives the bias trajectory."""
+    """The filter run both ways for the rests and turns (and, with drift=None, the bias); its
+    bias prior, drift and temperature coefficient bound are the drift smoother's too."""
+    drift: DriftSmootherSettings | None = DEFAULT_DRIFT
+    """The drift smoother of the bias; None: the two passes' Kalman estimates combined."""
 
 
 DEFAULT_SMOOTHER = SmootherSettings()
@@ -85,10 +93,37 @@ def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                  s: SmootherSettings = DEFAULT_SMOOTHER, temp: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Bias trajectory (N×3) and its 1σ (N×3), rad/s: the forward and backward Kalman bias
-    estimates combined by inverse variance; and the turns to leave out (N, either pass)."""
+    """Bias trajectory (N×3) and its 1σ (N×3), rad/s, and the turns to leave out (N, either
+    pass): the drift smoother's (``s.drift``) or the forward and backward Kalman bias
+    estimates combined by inverse variance."""
+    bias, sigma, turns, _ = _offline_bias(gyro, accel, t, rate_hz, s, temp)
+    return bias, sigma, turns
+
+
+def _offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                  s: SmootherSettings, temp: np.ndarray | None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`offline_bias` and the gyro's scale error S (3×3) the drift smoother found."""
+    bias, sigma, turns, rest, b0 = _two_passes(gyro, accel, t, rate_hz, s, temp)
+    if s.drift is None or len(t) < 3:
+        return bias, sigma, turns, np.zeros((3, 3))
+    qs = s.bias
+    guess = b0 if b0 is not None else np.median(bias, axis=0)
+    b, sg, scale = drift_bias(gyro, accel, t, rate_hz, guess, rest, turns, s.tau_s,
+                       np.full(3, math.radians(qs.bias_sigma_init_dps)),
+                          math.radians(qs.bias_tempco_dps_per_c), temp, s.drift)
+    return b, sg, turns, scale
+
+
+def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                s: SmootherSettings, temp: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """The quaternion filter forward and backward: their bias estimates combined by inverse
+    variance (N×3) and its 1σ (N×3), the turns (N), the rests of either pass (N), and the
+    still start's bias (3, None when the recording starts in motion)."""
     if len(t) < 3:
-        return np.zeros((len(t), 3)), np.full((len(t), 3), np.inf), np.zeros(len(t), bool)
+        return (np.zeros((len(t), 3)), np.full((len(t), 3), np.inf), np.zeros(len(t), bool),
+                np.zeros(len(t), bool), None)
     b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
     fwd = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
                                 s0, temp=temp)
@@ -104,7 +139,7 @@ def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     wf, wb = 1.0 / fwd.bias_sigma ** 2, 1.0 / sb ** 2
     bias = (wf * fwd.bias + wb * bb) / (wf + wb)
     turns = turn_mask(fwd.turning, t, s.bias) | turn_mask(bwd.turning, tr, s.bias)[::-1]
-    return bias, 1.0 / np.sqrt(wf + wb), turns
+    return bias, 1.0 / np.sqrt(wf + wb), turns, fwd.rest | bwd.rest[::-1], b0
 
 
 def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
@@ -117,12 +152,19 @@ def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
     if leave_out is not None and leave_out.any() and not leave_out.all():
         keep = ~leave_out
         a_i = np.stack([np.interp(t, t[keep], a_i[keep, c]) for c in range(3)], axis=1)
-    fc = math.sqrt(2.0) / (2.0 * math.pi * tau_s)
+    return kernels.align_vertical(q_i, np.ascontiguousarray(lowpass_two_way(a_i, rate_hz, tau_s)))
+
+
+def lowpass_two_way(x: np.ndarray, rate_hz: float, tau_s: float) -> np.ndarray:
+    """x (N×3) low-passed forward and backward: second-order Butterworth at √2/(2πτ), started
+    at the mean of the first τ (:func:`_filtfilt`); x itself when too short."""
+    if len(x) <= 12:
+        return x
     from scipy import signal  # only when the smoother runs (issue 19 item 3)
 
+    fc = math.sqrt(2.0) / (2.0 * math.pi * tau_s)
     sos = signal.butter(2, min(fc, 0.45 * rate_hz), fs=rate_hz, output="sos")
-    lp = _filtfilt(sos, a_i, max(1, int(math.ceil(tau_s * rate_hz)))) if len(t) > 12 else a_i
-    return kernels.align_vertical(q_i, np.ascontiguousarray(lp))
+    return _filtfilt(sos, x, max(1, int(math.ceil(tau_s * rate_hz))))
 
 
 def _filtfilt(sos: np.ndarray, x: np.ndarray, n0: int) -> np.ndarray:
@@ -238,7 +280,7 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     gyro = np.asarray(gyro, float)
     accel = np.asarray(accel, float)
     t = np.asarray(t, float)
-    bias, sigma, turns = offline_bias(gyro, accel, t, rate_hz, settings, temp)
+    bias, sigma, turns, scale = _offline_bias(gyro, accel, t, rate_hz, settings, temp)
     q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s, turns)
     w = settings.weight_fb
     if w is None:

@@ -1,0 +1,300 @@
+"""Gyro bias over a whole recording from the tilt drift it causes: a linear Kalman filter and
+Rauch–Tung–Striebel smoother over the drift of the gyro-integrated frame.
+
+Integrate the gyro less a bias guess b̂(t) into a quasi-inertial frame I (q_i; R_i the sensor →
+I rotation). A rate error δω turns frame I against the inertial frame at R_i·δω, so the
+vertical seen in frame I drifts: v(t) ≈ v₀ + θ(t) × v₀ with θ̇ = R_i(t)·δω(t). The
+accelerometer rotated into frame I and low-passed forward and backward (linear accelerations
+average out there, as in the smoother's zero-phase estimate) measures the horizontal part of
+v(t) at nodes ``step_s`` apart; at rest the gyro measures the bias directly. As R_i changes with
+the sensor's attitude, a bias error on any sensor axis shows in the horizontal drift sooner or
+later, including the part that is vertical at times and turns the heading. The state
+
+    x = (θ (3), c (3), k (3), S (9)),   δω(t) = c(t) + k·(T(t) − T₀) + S·ω(t),
+
+θ the frame's drift, c the bias (a random walk), k its temperature coefficient (constant; with
+a temperature only), S the gyro's scale and cross-axis errors (constant), is estimated from the
+whole recording, forward and backward. Priors and process noise are the sensor's: the bias
+prior without an alignment and the temperature coefficient bound of
+:class:`QuaternionFilterSettings`, the gyro's rate random walk (without a temperature the
+thermal drift is not modelled: the rests still put the bias where they are), the datasheet's
+scale and cross-axis tolerances. S is there because while the sensor turns S·ω tilts frame I
+like a bias: without it BROAD's hand-held rotations moved the bias by 6 mrad/s between two
+rests that agree. It is a nuisance, not applied to the attitude (applied, it cost inclination
+on the simulated flights, whose gyro is calibrated, and on BROAD's fast trials). The
+accelerometer's measurement σ is the recording's: maximum likelihood, by EM on the smoothed
+residuals. The linearisation is refined by integrating again with the new bias
+(``iterations``).
+
+Right or abstains: a direction of the constants (k, S) that the recording does not determine
+(in prior-whitened coordinates its posterior variance above half the prior's: the data weigh
+less than the datasheet bound) keeps the prior's value, zero, and c is conditioned on that
+(the Gaussian posterior given the constants). A warming sensor's vertical axis in level
+flight is so held where its rests put it rather than moved by noise; the σ reported stays the
+posterior's, so it says that the axis is not known.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from imucal.algo import quaternion as quat
+from imucal.algo.attitude import kernels
+from imucal.algo.attitude.gyro_integration import strapdown
+from imucal.errors import ImucalError
+
+
+@dataclass(frozen=True)
+class DriftSmootherSettings:
+    step_s: float | None = None
+    """Interval of the accelerometer measurements, s; None: 3·tau_s, where the forward–backward
+    low-pass's response has decayed (e⁻³), so that the low-passed linear accelerations at two
+    nodes are nearly independent, as the filter assumes."""
+    theta_sigma0_rad: float = 0.2
+    """Prior σ of frame I's tilt against the low-passed accelerometer's mean direction, rad
+    (loose: that mean is only the linearisation point)."""
+    iterations: int = 2
+    """Smoother runs, each integrating the gyro with the bias of the one before."""
+    em_iterations: int = 3
+    """EM updates of the accelerometer's measurement σ per run."""
+    accel_sigma0_rad: float = 0.02
+    """Starting value of that σ, rad (EM moves it to the recording's)."""
+    rate_random_walk: float = 2.0e-5
+    """The gyro's bias random walk besides the temperature, rad/s/√s (the MPU-6050 model of
+    imucal.sim.sensor_model)."""
+    rest_min_s: float = 1.0
+    """Rest samples a node needs within its interval for a rest measurement, s."""
+    turn_margin_tau: float = 2.0
+    """Nodes within this many tau_s of a coordinated turn measure no tilt: the two-way
+    low-pass spreads the turn's accelerometer (g/cos φ along the body z axis) about that far
+    (without the margin the scale states took up to 4 % from it on a calibrated gyro)."""
+    scale: bool = True
+    """Estimate the gyro's scale and cross-axis errors too (a 3×3 matrix S, constant): while
+    the sensor turns, (I + S)·ω turns frame I like a bias would."""
+    gyro_scale_sigma: float = 0.03
+    """Prior σ of the scale errors (S's diagonal): the MPU-6050 datasheet's ±3 % sensitivity
+    tolerance."""
+    gyro_cross_axis_sigma: float = 0.02
+    """Prior σ of the cross-axis terms (S off the diagonal): the datasheet's ±2 %."""
+
+    def __post_init__(self) -> None:
+        if self.step_s is not None and not self.step_s > 0:
+            raise ImucalError(f"drift smoother step_s {self.step_s!r}: must be positive")
+        if self.iterations < 1 or self.em_iterations < 1:
+            raise ImucalError("drift smoother iterations and em_iterations must be at least 1")
+
+
+DEFAULT_DRIFT = DriftSmootherSettings()
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def rts(F: np.ndarray, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray,
+        meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]]
+        ) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman filter and Rauch–Tung–Striebel smoother of x_{j+1} = F_j·x_j + w_j (w_j ~ N(0,
+    Q_j); F, Q: (J−1)×n×n), x_0 ~ N(x0, P0), and at node j the measurements ``meas[j]``: (H,
+    y, R) with y = H·x + v, v ~ N(0, R). Returns the smoothed means (J×n) and covariances
+    (J×n×n)."""
+    J, n = len(meas), len(x0)
+    xf, Pf = np.empty((J, n)), np.empty((J, n, n))
+    xp, Pp = np.empty((J, n)), np.empty((J, n, n))
+    x, P = np.array(x0, float), np.array(P0, float)
+    for j in range(J):
+        if j:
+            x = F[j - 1] @ x
+            P = F[j - 1] @ P @ F[j - 1].T + Q[j - 1]
+        xp[j], Pp[j] = x, P
+        for H, y, R in meas[j]:
+            K = np.linalg.solve(H @ P @ H.T + R, H @ P).T
+            x = x + K @ (y - H @ x)
+            P = P - K @ H @ P
+            P = 0.5 * (P + P.T)
+        xf[j], Pf[j] = x, P
+    xs, Ps = xf.copy(), Pf.copy()
+    for j in range(J - 2, -1, -1):
+        C = np.linalg.solve(Pp[j + 1], F[j] @ Pf[j]).T
+        xs[j] = xf[j] + C @ (xs[j + 1] - xp[j + 1])
+        Ps[j] = Pf[j] + C @ (Ps[j + 1] - Pp[j + 1]) @ C.T
+    return xs, Ps
+
+
+def _lowpass_i(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+               bias: np.ndarray, tau_s: float, leave_out: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Frame I (q_i, N×4) of the gyro less ``bias`` and the accelerometer's direction in it,
+    low-passed forward and backward (N×3, unit), turns interpolated over."""
+    from imucal.algo.attitude.smoother import lowpass_two_way
+
+    q_i = strapdown(gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    a_i = kernels.rotate(q_i, accel)
+    if leave_out.any() and not leave_out.all():
+        keep = ~leave_out
+        a_i = np.stack([np.interp(t, t[keep], a_i[keep, c]) for c in range(3)], axis=1)
+    lp = lowpass_two_way(a_i, rate_hz, tau_s)
+    return q_i, lp / np.maximum(np.linalg.norm(lp, axis=1, keepdims=True), 1e-12)
+
+
+def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+               b_guess: np.ndarray, rest: np.ndarray, leave_out: np.ndarray, tau_s: float,
+               c_sigma0: np.ndarray, tempco_sigma: float,
+               temp: np.ndarray | None = None, s: DriftSmootherSettings = DEFAULT_DRIFT
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bias trajectory (N×3) and its 1σ (N×3), rad/s, and the gyro's scale error S (3×3: the
+    rate is (I − S)·(gyro − b); zeros unless ``s.scale``) (module docstring). ``b_guess`` (3
+    or N×3): the first linearisation; ``rest`` (N): samples whose gyro reads the bias;
+    ``leave_out`` (N): samples whose accelerometer is not used (coordinated turns);
+    ``tau_s``: the accelerometer's low-pass; ``c_sigma0`` (3): prior σ of the bias about the
+    guess, rad/s; ``tempco_sigma``: prior σ of the temperature coefficient, rad/s/°C;
+    ``temp`` (N, °C): the sensor's temperature."""
+    from scipy.ndimage import uniform_filter1d
+
+    n = len(t)
+    b = np.array(np.broadcast_to(np.asarray(b_guess, float), (n, 3)))
+    c_sigma0 = np.asarray(c_sigma0, float)
+    rest = np.asarray(rest, bool)
+    leave_out = np.asarray(leave_out, bool)
+    if n < 3:
+        return b, np.tile(c_sigma0, (n, 1)), np.zeros((3, 3))
+    use_t = temp is not None and bool(np.all(np.isfinite(temp))) and tempco_sigma > 0 \
+        and float(np.ptp(temp)) > 0
+    if use_t:
+        assert temp is not None
+        tt = uniform_filter1d(np.asarray(temp, float), max(1, int(5 * rate_hz)), mode="nearest")
+        d_temp = tt - tt[0]
+    else:
+        d_temp = np.zeros(n)
+    rw = s.rate_random_walk ** 2
+    # the constant parameters p: k (3, with a temperature), then the scale matrix S (9, row-major)
+    prior_p = ([tempco_sigma] * 3 if use_t else []) + (
+        [s.gyro_scale_sigma if i == j else s.gyro_cross_axis_sigma
+         for i in range(3) for j in range(3)] if s.scale else [])
+    n_p = len(prior_p)
+    ns = 6 + n_p
+    i_k = 6 if use_t else None
+    i_s = 6 + (3 if use_t else 0) if s.scale else None
+    step = 3.0 * tau_s if s.step_s is None else s.step_s
+    m = max(1, int(round(step * rate_hz)))
+    nodes = np.arange(0, n, m)
+    if nodes[-1] != n - 1:
+        nodes = np.append(nodes, n - 1)
+    J = len(nodes)
+    tn = t[nodes]
+    dt = np.diff(t, append=t[-1])  # sample k's reading turns the step k → k+1
+
+    def step_sums(x: np.ndarray) -> np.ndarray:
+        """Σ of x (N×…) over each step between nodes ((J−1)×…)."""
+        out = np.add.reduceat(x, nodes[:-1], axis=0)
+        out[-1] = x[nodes[-2]:nodes[-1]].sum(axis=0)
+        return out
+
+    # rest measurements: the samples at rest within half a step of a node
+    half = m // 2
+    lo, hi = np.maximum(nodes - half, 0), np.minimum(nodes + half + 1, n)
+    n_rest = np.array([int(rest[a:z].sum()) for a, z in zip(lo, hi, strict=True)])
+    rest_nodes = np.flatnonzero(n_rest >= max(3, s.rest_min_s * rate_hz))
+    if s.turn_margin_tau > 0 and leave_out.any():
+        from scipy.ndimage import binary_dilation
+
+        r = max(1, int(round(s.turn_margin_tau * tau_s * rate_hz)))
+        acc_ok = ~binary_dilation(leave_out, np.ones(2 * r + 1, bool))[nodes]
+    else:
+        acc_ok = ~leave_out[nodes]
+    sigma = np.tile(c_sigma0, (n, 1))
+    # the linearisation: c's trajectory and the constants so far (each run estimates the
+    # corrections to them, with the priors kept on the totals: the guess and zero)
+    c_lin = b.copy()
+    p_lin = np.zeros(n_p)
+    scale = np.zeros((3, 3))
+    sig_a = s.accel_sigma0_rad
+    for _ in range(s.iterations):
+        w_b = (gyro - b) - (gyro - b) @ scale.T  # the rate with the bias and scale found
+        q_i, u = _lowpass_i(w_b, accel, t, rate_hz, np.zeros(3), tau_s, leave_out)
+        v0 = u.mean(axis=0)
+        v0 /= np.linalg.norm(v0)
+        e1 = np.cross(v0, [1.0, 0.0, 0.0] if abs(v0[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        ph = np.stack([e1, np.cross(v0, e1)])
+        h_theta = -ph @ _skew(v0)  # y = ph·(θ × v0) = −ph·[v0]×·θ
+        y_acc = u[nodes] @ ph.T
+        # θ between nodes: ∫R_i dt·c, ∫R_i·ΔT dt·k, ∫R_i[:, i]·ω_j dt·S_ij
+        Rdt = quat.to_matrix(q_i) * dt[:, None, None]
+        mc = step_sums(Rdt)
+        F = np.tile(np.eye(ns), (J - 1, 1, 1))
+        F[:, 0:3, 3:6] = mc
+        if i_k is not None:
+            F[:, 0:3, i_k:i_k + 3] = step_sums(Rdt * d_temp[:, None, None])
+        if i_s is not None:
+            for col in range(3):
+                m_col = step_sums(Rdt * w_b[:, col, None, None])
+                for row in range(3):
+                    F[:, 0:3, i_s + 3 * row + col] = m_col[:, :, row]
+        del Rdt
+        # the random walk of c over a step, and what it adds to θ (its integral)
+        qh = rw * np.diff(tn)
+        Q = np.zeros((J - 1, ns, ns))
+        Q[:, 3:6, 3:6] = qh[:, None, None] * np.eye(3)
+        Q[:, 0:3, 0:3] = qh[:, None, None] * (mc @ mc.transpose(0, 2, 1)) / 3.0
+        Q[:, 0:3, 3:6] = qh[:, None, None] * mc / 2.0
+        Q[:, 3:6, 0:3] = Q[:, 0:3, 3:6].transpose(0, 2, 1)
+        P0 = np.zeros((ns, ns))
+        P0[0:3, 0:3] = s.theta_sigma0_rad ** 2 * np.eye(3)
+        P0[3:6, 3:6] = np.diag(np.square(c_sigma0))
+        P0[6:, 6:] = np.diag(np.square(prior_p))
+        rest_meas: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        for jr in rest_nodes.tolist():
+            sel = np.flatnonzero(rest[lo[jr]:hi[jr]]) + lo[jr]
+            g = w_b[sel]
+            H = np.zeros((3, ns))
+            H[:, 3:6] = np.eye(3)
+            if i_k is not None:
+                H[:, i_k:i_k + 3] = d_temp[sel].mean() * np.eye(3)
+            # white noise averaged with the samples' correlation (offline_bias.alignment_sigma;
+            # its floor, for the bias that is not white, is the random walk and k here)
+            n_eff = max(1.0, len(sel) / max(1.0, 0.1 * rate_hz))
+            rest_meas[jr] = (H, g.mean(axis=0), np.diag(np.maximum(g.var(axis=0) / n_eff,
+                                                                   1e-12)))
+        h_acc = np.zeros((2, ns))
+        h_acc[:, 0:3] = h_theta
+        x0 = np.zeros(ns)
+        x0[6:] = -p_lin
+        for _em in range(s.em_iterations):
+            meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
+            for j in range(J):
+                at_j = [(h_acc, y_acc[j], sig_a ** 2 * np.eye(2))] if acc_ok[j] else []
+                if j in rest_meas:
+                    at_j.append(rest_meas[j])
+                meas.append(at_j)
+            xs, Ps = rts(F, Q, x0, P0, meas)
+            ok = np.flatnonzero(acc_ok)
+            if len(ok) >= 3:  # EM: σ² = E[|y − Hx|²]/2 over the smoothed distribution
+                e = y_acc[ok] - xs[ok, 0:3] @ h_theta.T
+                tr = np.einsum("ij,njk,ik->n", h_theta, Ps[ok, 0:3, 0:3], h_theta)
+                sig_a = math.sqrt(max(float(np.mean(np.sum(e * e, axis=1) + tr)) / 2.0, 1e-10))
+        if n_p:
+            # abstain where the recording does not determine p (module docstring): in prior-
+            # whitened coordinates, directions whose posterior variance is above half the prior's
+            d = np.asarray(prior_p)
+            p_tot = p_lin + xs[-1, 6:]  # constants: the same smoothed value at every node
+            lam, V = np.linalg.eigh(Ps[-1, 6:, 6:] / np.outer(d, d))
+            kept = d * (V @ np.where(lam > 0.5, 0.0, V.T @ (p_tot / d)))
+            dp = kept - p_tot
+            for j in range(J):
+                xs[j, 3:6] += Ps[j, 3:6, 6:] @ np.linalg.solve(Ps[j, 6:, 6:], dp)
+            p_lin = kept
+        c_lin = c_lin + np.stack([np.interp(t, tn, xs[:, 3 + c]) for c in range(3)], axis=1)
+        var = np.stack([np.interp(t, tn, Ps[:, 3 + c, 3 + c]) for c in range(3)], axis=1)
+        b = c_lin.copy()
+        if i_k is not None:
+            b += d_temp[:, None] * p_lin[None, 0:3]
+            var += d_temp[:, None] ** 2 * np.diagonal(Ps[-1, 6:9, 6:9])[None]
+        if i_s is not None:
+            j_s = i_s - 6
+            scale = p_lin[j_s:j_s + 9].reshape(3, 3)
+        sigma = np.sqrt(var)
+    return b, sigma, scale

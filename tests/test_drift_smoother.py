@@ -1,0 +1,127 @@
+"""The smoother's drift smoother of the gyro bias (imucal.algo.attitude.drift_smoother): its
+Kalman/RTS core against the batch least-squares solution of the same linear-Gaussian model,
+and the bias it finds against a known truth."""
+
+import math
+
+import numpy as np
+
+from imucal.algo import quaternion as quat
+from imucal.algo.attitude.drift_smoother import drift_bias, rts
+from imucal.algo.attitude.gyro_integration import strapdown
+
+
+def test_rts_equals_batch_least_squares():
+    """The RTS smoother's means are the MAP estimate of the whole trajectory: the weighted
+    least-squares solution of prior, dynamics and measurements stacked (a random 3-state
+    system with process noise, some nodes without measurements)."""
+    rng = np.random.default_rng(3)
+    n, J = 3, 12
+    F = np.eye(n) + 0.1 * rng.normal(size=(J - 1, n, n))
+    A = rng.normal(size=(J - 1, n, n)) * 0.2
+    Q = A @ A.transpose(0, 2, 1) + 1e-3 * np.eye(n)
+    x0, P0 = rng.normal(size=n), np.diag(rng.uniform(0.5, 2.0, n))
+    meas = []
+    for j in range(J):
+        mj = []
+        if j % 3 != 1:
+            H = rng.normal(size=(2, n))
+            mj.append((H, rng.normal(size=2), np.diag(rng.uniform(0.1, 0.5, 2))))
+        meas.append(mj)
+    xs, Ps = rts(F, Q, x0, P0, meas)
+    # batch: minimise Σ |r|² over the stacked, whitened residuals (prior, dynamics, measurements)
+    rows, rhs = [], []
+
+    def add(block_cols: list[tuple[int, np.ndarray]], y: np.ndarray, cov: np.ndarray) -> None:
+        w = np.linalg.cholesky(np.linalg.inv(cov)).T
+        row = np.zeros((len(y), J * n))
+        for j, m in block_cols:
+            row[:, j * n:(j + 1) * n] = m
+        rows.append(w @ row)
+        rhs.append(w @ y)
+
+    add([(0, np.eye(n))], x0, P0)
+    for j in range(J - 1):
+        add([(j + 1, np.eye(n)), (j, -F[j])], np.zeros(n), Q[j])
+    for j, mj in enumerate(meas):
+        for H, y, R in mj:
+            add([(j, H)], y, R)
+    A_all, b_all = np.vstack(rows), np.concatenate(rhs)
+    x_batch = np.linalg.lstsq(A_all, b_all, rcond=None)[0].reshape(J, n)
+    cov = np.linalg.inv(A_all.T @ A_all)
+    assert np.allclose(xs, x_batch, atol=1e-9)
+    for j in range(J):
+        assert np.allclose(Ps[j], cov[j * n:(j + 1) * n, j * n:(j + 1) * n], atol=1e-9)
+
+
+def _linear_acceleration(t: np.ndarray, q: np.ndarray, seed: int) -> np.ndarray:
+    """Sensor-frame specific force of gravity plus smooth horizontal and vertical motion
+    (sines of 0.1–0.6 Hz, 0.5 m/s² each axis, in the world frame) and white noise."""
+    rng = np.random.default_rng(seed)
+    a_w = np.zeros((len(t), 3))
+    for c in range(3):
+        for f in rng.uniform(0.1, 0.6, 3):
+            a_w[:, c] += 0.5 / 3 * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    a_w[:, 2] += 9.81
+    return quat.rotate_inverse(q, a_w) + rng.normal(0, 0.04, (len(t), 3))
+
+
+def _tumbling(seconds: float = 120.0, rate_hz: float = 100.0, seed: int = 0):
+    """A sensor turning smoothly about every axis (tilts to ±50°, heading free), its gyro
+    without error, its accelerometer reading gravity and some motion."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * rate_hz)) / rate_hz
+    w = np.zeros((len(t), 3))
+    for c in range(3):
+        for f, a in zip(rng.uniform(0.03, 0.3, 3), rng.uniform(0.2, 0.6, 3), strict=True):
+            w[:, c] += a * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    w[t < 5.0] = 0.0  # still at the start
+    q = strapdown(w, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    return t, w, _linear_acceleration(t, q, seed), q
+
+
+def test_drift_bias_finds_a_warming_bias_from_the_tilt_drift():
+    """Constant bias plus a temperature coefficient on every axis, rest only in the first 5 s:
+    the smoother, started 2 mrad/s off, finds the bias on all three axes within 0.5 mrad/s
+    over the whole recording (it moves by 1.8 to 2.4 mrad/s; the axes are observed as the
+    sensor turns), and its σ covers the error; the scale matrix stays near zero (the gyro has
+    no scale error)."""
+    t, w, accel, _ = _tumbling()
+    rate = 100.0
+    temp = 25.0 + 3.0 * (1.0 - np.exp(-t / 100.0))
+    b_true = np.array([0.004, -0.003, 0.005])[None] \
+        + np.array([0.0008, -0.0005, 0.0006])[None] * (temp - 25.0)[:, None]
+    rng = np.random.default_rng(1)
+    gyro = w + b_true + rng.normal(0, 0.003, w.shape)
+    rest = t < 5.0
+    b, sigma, scale = drift_bias(gyro, accel, t, rate, b_true[0] + 0.002, rest,
+                                 np.zeros(len(t), bool), 3.0, np.full(3, math.radians(0.5)),
+                                 math.radians(0.16), temp)
+    err = np.abs(b - b_true)
+    assert err.max() < 5e-4, err.max(axis=0)
+    assert np.all(err < 3 * sigma + 5e-5)
+    assert np.abs(scale).max() < 0.002, scale
+
+
+def test_drift_bias_abstains_on_what_the_recording_does_not_observe():
+    """Level, turning only about the vertical after a still start, warming: the vertical
+    axis' temperature coefficient is not observed, so the estimate keeps the rest's value
+    (the prior's k = 0) and its σ grows to cover the drift it cannot see; the horizontal axes
+    (observed through the tilt) are found."""
+    rate = 100.0
+    t = np.arange(int(120 * rate)) / rate
+    w = np.zeros((len(t), 3))
+    w[:, 2] = np.where(t > 5.0, 0.3 * np.sin(2 * np.pi * 0.05 * t), 0.0)
+    temp = 25.0 + 0.03 * t
+    b_true = np.array([0.002, 0.001, -0.003])[None] \
+        + np.array([0.0005, -0.0005, 0.001])[None] * (temp - 25.0)[:, None]
+    gyro = w + b_true + np.random.default_rng(2).normal(0, 0.003, w.shape)
+    q = strapdown(w, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    accel = _linear_acceleration(t, q, 4)
+    b, sigma, _ = drift_bias(gyro, accel, t, rate, b_true[0], t < 5.0, np.zeros(len(t), bool),
+                             3.0, np.full(3, math.radians(0.5)), math.radians(0.16), temp)
+    late = t > 60.0
+    assert np.abs(b[late, :2] - b_true[late, :2]).max() < 3e-4
+    # vertical: held where the rest put it, and the σ says so
+    assert np.abs(b[late, 2] - b_true[0, 2]).max() < 3e-4
+    assert np.all(np.abs(b[late, 2] - b_true[late, 2]) < 2 * sigma[late, 2])
