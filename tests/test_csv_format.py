@@ -98,3 +98,26 @@ def test_blocks_and_empty(tmp_path, monkeypatch):
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
     cf.write_columns(tmp_path / "e.csv", {"t": np.zeros(0), "a": np.zeros(0)})
     assert (tmp_path / "e.csv").read_text() == "t,a\n"
+
+
+@pytest.mark.parametrize("plain_rows", [0, 10**9])
+@pytest.mark.parametrize("name", ["static", "flight", "multi_position"])
+def test_session_csv_from_counts_equals_imu_csv(tmp_path, monkeypatch, plain_rows, name):
+    """export's writer (the raw counts converted a block at a time) gives write_imu_csv's bytes
+    of from_session's data, with blocks that cut the session several times."""
+    from pathlib import Path
+
+    from imucal.io.imu_csv import write_session_csv
+    from imucal.io.imu_data import from_session
+    from imucal.session.reader import read_session
+
+    monkeypatch.setattr(cf, "PLAIN_ROWS", plain_rows)
+    monkeypatch.setattr(cf, "BLOCK_ROWS", 4099)
+    s = read_session(Path(__file__).resolve().parents[1] / "sample_logs" / f"{name}.mcap")
+    data = from_session(s)
+    write_imu_csv(tmp_path / "a.csv", data)
+    write_session_csv(tmp_path / "b.csv", data.t, s.raw, s.config)
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    write_imu_csv(tmp_path / "c.csv", type(data)(**{**data.__dict__, "temp": None}))
+    write_session_csv(tmp_path / "d.csv", data.t, s.raw, s.config, temp=False)
+    assert (tmp_path / "c.csv").read_bytes() == (tmp_path / "d.csv").read_bytes()

@@ -94,8 +94,8 @@ def load_input(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_U
     ``truth=False``: a command that never looks at a simulated session's ground truth lets it
     go with the session (56 B per sample; issue 19 item 5)."""
     data = load_input_and_session(path, accel_unit, gyro_unit, accel_range, gyro_range,
-                                  calibration, imu, topic)[0]
-    if not truth and data.truth_q is not None:
+                                  calibration, imu, topic, truth=truth)[0]
+    if not truth and data.truth_q is not None:  # (a flight log's)
         from dataclasses import replace
 
         data = replace(data, truth_q=None, truth_omega=None)
@@ -105,15 +105,17 @@ def load_input(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_U
 def load_input_and_session(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: str = GYRO_UNIT,
                            accel_range: int = ACCEL_RANGE, gyro_range: int = GYRO_RANGE,
                            calibration: Path | None = None, imu: int | None = None,
-                           topic: str | None = None) -> tuple[ImuData, Session | None]:
-    """:func:`load_input`, and the session the data came from (None unless a session file)."""
+                           topic: str | None = None, truth: bool = True,
+                           ) -> tuple[ImuData, Session | None]:
+    """:func:`load_input`, and the session the data came from (None unless a session file);
+    ``truth=False``: without a simulated session's ground truth (neither holds it)."""
     from imucal.io.imu_csv import CsvUnits
     from imucal.io.load import load_imu_and_session
     from imucal.logs.common import SourceSelection
 
     data, session = load_imu_and_session(
         path, CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range),
-        SourceSelection(imu=imu, topic=topic))
+        SourceSelection(imu=imu, topic=topic), truth=truth)
     if data.log_info is not None:  # a flight log's damage, named like a session's
         data.load_warnings[:0] = [f"{path.name}: {note}" for note in data.log_info["warnings"]]
     cal = None

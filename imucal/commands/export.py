@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
@@ -24,8 +24,12 @@ from imucal.commands.common import (
     LogTopic,
     console,
     load_input,
+    load_input_and_session,
 )
 from imucal.errors import ImucalError
+
+if TYPE_CHECKING:
+    from imucal.session.model import SensorConfig
 
 
 def export_cmd(
@@ -60,8 +64,25 @@ def export_cmd(
     if frame not in ("sensor", "log"):  # before the input is read: the error is the only line
         raise ImucalError(f"--frame {frame!r}: give sensor or log")
     check_outputs({"-o": output, "--reference": reference}, [session, calibration])
-    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
-                      imu=imu, topic=topic, truth=reference is not None)
+    if calibration is None and reference is None and frame == "sensor":
+        from imucal._memory import release
+
+        data, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
+                                               gyro_range, imu=imu, topic=topic, truth=False)
+        if decoded is not None:  # a session: its values are from_session's of the raw counts,
+            # converted again a block at a time while writing: only t and the counts (22 B per
+            # sample) stay beside the formatter, not the float arrays, the truth or the
+            # session's other columns (issue 19 item 1)
+            t, n, temp = data.t, data.n, data.temp is not None
+            raw, config = decoded.raw, decoded.config
+            del data, decoded
+            release()  # their heap pages too, before numba and the formatter load
+            _export_session(output, t, raw, config, temp)
+            console.print(f"[green]wrote[/] {escape(str(output))} ({n} samples)")
+            return
+    else:
+        data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
+                          imu=imu, topic=topic, truth=reference is not None)
     from dataclasses import replace
 
     from imucal.logs.common import FRD_TO_SENSOR, converted_from_frd
@@ -91,6 +112,18 @@ def _input_kind(data) -> str:
     if data.log_info is not None:
         return "log"
     return "CSV" if data.source == "csv" else "session"
+
+
+def _export_session(output: Path, t: np.ndarray, raw: np.ndarray, config: SensorConfig,
+                    temp: bool) -> None:
+    """The contract CSV of a session's samples at the nominal sensitivities (t, and the raw
+    counts converted a block at a time: io.imu_csv.write_session_csv, the bytes of
+    write_imu_csv of from_session's data)."""
+    from imucal.io.imu_csv import write_session_csv
+    from imucal.io.output import atomic_output
+
+    with atomic_output(output) as tmp:
+        write_session_csv(tmp, t, raw, config, temp)
 
 
 def register(app) -> None:

@@ -23,7 +23,10 @@ FIXED6 = 1
 GENERAL9 = 0
 """Column kind: ``%.9g`` (values)."""
 FORMATS = {FIXED6: "%.6f", GENERAL9: "%.9g"}
-BLOCK_ROWS = 65536
+BLOCK_ROWS = 16384
+"""Rows formatted per kernel call: its buffers (the block's values and their text, ≈ 260 B per
+row of 8 columns) are a fixed 4 MB, not 17 MB as at 65 536 rows (issue 19 item 1); the calls'
+own cost is still small against a block's formatting."""
 PLAIN_ROWS = 50_000
 """A CSV of at most this many rows is written by :func:`format_rows_plain`: the same bytes,
 ≈ 0.1 s for 24 k rows of 15 columns (the demo's flight report) where compiling the kernel

@@ -17,6 +17,8 @@ from imucal.io.imu_data import ImuData
 if TYPE_CHECKING:
     import pandas as pd
 
+    from imucal.session.model import SensorConfig
+
 REQUIRED = ("t", "ax", "ay", "az", "gx", "gy", "gz")
 FRD_SUFFIX = "_frd"
 """The axis columns of a CSV in a flight log's FRD body frame (``export --frame log``) carry
@@ -300,6 +302,29 @@ def write_imu_csv(path: str | Path, data: ImuData, frame: str = "sensor") -> Non
     if data.temp is not None:
         cols["temp"] = data.temp
     _write(path, cols)
+
+
+def write_session_csv(path: str | Path, t: np.ndarray, raw: np.ndarray, config: SensorConfig,
+                      temp: bool = True) -> None:
+    """:func:`write_imu_csv` of a session's samples at the nominal sensitivities (what
+    ``from_session`` gives), converted from the raw counts (N×7 int16) a block of rows at a
+    time: the same bytes without the N×7 float64 arrays beside the formatter (``imucal
+    export``; issue 19 item 1). ``temp`` False: no temp column (a log imported without
+    temperature)."""
+    from imucal.io.csv_format import write_blocks
+    from imucal.io.imu_data import sample_values
+
+    names = ["t", "ax", "ay", "az", "gx", "gy", "gz"] + (["temp"] if temp else [])
+
+    def fill(s: int, e: int, block: np.ndarray) -> None:
+        accel, gyro, tc = sample_values(raw[s:e], config)
+        block[:, 0] = t[s:e]
+        block[:, 1:4] = accel
+        block[:, 4:7] = gyro
+        if temp:
+            block[:, 7] = tc
+
+    write_blocks(path, names, len(t), fill, blank=True)
 
 
 def write_reference_csv(path: str | Path, t: np.ndarray, q: np.ndarray) -> None:

@@ -164,11 +164,7 @@ def from_session(session: Session, name: str = "") -> ImuData:
     del counter  # everything that needs the counter is done: the samples are decoded without
     # it (and its temporaries) beside them, the load's peak (issue 19 item 5)
     raw = session.raw
-    accel = raw[:, 0:3] * cfg.accel_scale
-    gyro = raw[:, 4:7] * cfg.gyro_scale
-    temp = raw[:, 3].astype(np.float64)  # in place: no second N-sample temporary
-    temp /= mpu6050.TEMP_SENSITIVITY
-    temp += mpu6050.TEMP_OFFSET_C  # = mpu6050.temperature_c, the same operations
+    accel, gyro, temp = sample_values(raw, cfg)
     temp_c: np.ndarray | None = temp
     if session.metadata.get("imucal.import", {}).get("temperature") == "none":
         temp_c = None  # imported from a log without temperature (imucal/logs/import_session.py)
@@ -198,6 +194,20 @@ def from_session(session: Session, name: str = "") -> ImuData:
         ros_topic=ROS_IMU_TOPIC if any(c.get("topic") == ROS_IMU_TOPIC and c.get("messages")
                                        for c in session.channels) else None,
     )
+
+
+def sample_values(raw: np.ndarray, cfg: SensorConfig
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """accel (m/s², N×3), gyro (rad/s, N×3) and temperature (°C, N) of rows of a session's raw
+    counts at the configuration's nominal sensitivities, as :func:`from_session` gives them:
+    every value is its own count's, so the rows of a block are the whole array's to the bit
+    (``imucal export`` converts a block at a time)."""
+    accel = raw[:, 0:3] * cfg.accel_scale
+    gyro = raw[:, 4:7] * cfg.gyro_scale
+    temp = raw[:, 3].astype(np.float64)  # in place: no second N-sample temporary
+    temp /= mpu6050.TEMP_SENSITIVITY
+    temp += mpu6050.TEMP_OFFSET_C  # = mpu6050.temperature_c, the same operations
+    return accel, gyro, temp
 
 
 def _unwrap_like(truth_counter: np.ndarray, counter: np.ndarray) -> np.ndarray:

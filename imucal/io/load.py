@@ -45,10 +45,12 @@ def load_imu(path: str | Path, units: CsvUnits | None = None,
 
 
 def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
-                         selection: SourceSelection | None = None,
+                         selection: SourceSelection | None = None, truth: bool = True,
                          ) -> tuple[ImuData, Session | None]:
     """As :func:`load_imu`, and the session the data were decoded from (None for a flight log
-    or CSV), for callers that need both without reading the file twice."""
+    or CSV), for callers that need both without reading the file twice. ``truth=False``: a
+    simulated session's ground truth is let go before the samples are decoded (neither the
+    data nor the session returned hold it: 56 B per sample off the load's peak)."""
     from imucal.logs import log_kind, read_log
 
     path = Path(path)
@@ -69,6 +71,10 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             session = read_session(path)
+        if not truth and session.truth is not None:
+            from dataclasses import replace
+
+            session = replace(session, truth=None)
         data = from_session(session)
         found = [str(w.message) for w in caught]
         for doubt in (dead_sensor_doubt(session), config_doubt(session)):
