@@ -241,3 +241,26 @@ def test_the_simulator_s_own_limit_is_one_message_for_both(tmp_path):
     # the slowest rate the chip runs at is taken by both
     run_cli("simulate", "static", "--rate", "3.90625", "--duration", "10", "-o",
             tmp_path / "slow.mcap")
+
+
+@pytest.mark.parametrize("args", [
+    ("demo", "-o", "{T}/a/b"),
+    ("simulate", "static", "--duration", "1", "-o", "{T}/a/b/x.mcap"),
+    ("capture", "--source", "sim", "--duration", "0.2", "-o", "{T}/a/b/x.mcap"),
+    ("export", str(STATIC), "-o", "{T}/a/b/x.csv"),
+    ("batch", "report", str(STATIC), "--workers", "0", "--report-dir", "{T}/a/b"),
+])
+def test_no_command_creates_missing_output_folders(tmp_path, args):
+    """`demo -o a/b` (and simulate, capture, batch --report-dir) made the missing folders,
+    where every analysis command refuses them: now all refuse, in the same words."""
+    args = [a.replace("{T}", str(tmp_path)) for a in args]
+    proc = run_cli(*args, check=False)
+    assert_one_line_error(proc, f"the folder {tmp_path / 'a'}", "does not exist",
+                          "create it first")
+    assert not (tmp_path / "a").exists()
+
+
+def test_demo_and_report_dir_make_their_own_folder_inside_an_existing_one(tmp_path):
+    (tmp_path / "a").mkdir()
+    run_cli("batch", "report", STATIC, "--workers", "0", "--report-dir", tmp_path / "a" / "r")
+    assert (tmp_path / "a" / "r" / "static.html").is_file()

@@ -97,8 +97,8 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         reports = report_paths(files, report_dir)
         check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in reports}},
                       inputs, folders=False)  # the report folder is made just below
-        check_output_folders({"-o": summary_output})
-        report_dir.mkdir(parents=True, exist_ok=True)
+        check_output_folders({"-o": summary_output, "--report-dir": report_dir})
+        report_dir.mkdir(exist_ok=True)  # the folder itself, inside one that exists
     else:
         check_outputs({"-o": summary_output}, inputs)
     doc = _with_progress(command, files, options, settings, reports, quiet=batch_json)

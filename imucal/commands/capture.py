@@ -132,7 +132,9 @@ def capture_cmd(
         raise ImucalError(f"{output} already exists ({output.stat().st_size:,} bytes): a capture "
                           "never replaces a recording; choose another name, or add --force to "
                           "replace it")
-    output.parent.mkdir(parents=True, exist_ok=True)
+    from imucal.io.output import check_output_folders
+
+    check_output_folders({"-o": output})  # before the device is opened; never created
     live_settings = _live.settings(live_host, live_port) if live else None
     target, held = output, None
     if output.exists():  # --force: record beside it, replace it only when the new one is done

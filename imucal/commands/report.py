@@ -129,6 +129,11 @@ def check_demo_folder(output: str, force: bool) -> Path:
         raise ImucalError("-o is empty: give a folder for the demo's sessions and reports "
                           "(e.g. -o imucal-demo)")
     path = Path(output)
+    from imucal.io.output import check_output_folders
+
+    # the demo makes its own folder, inside one that exists: -o never creates parents (a
+    # missing one is usually a typo), as every command's -o (README "Outputs are safe")
+    check_output_folders({"-o": path})
     if path.exists() and not path.is_dir():
         raise ImucalError(f"-o {path} exists and is not a folder; give a new or empty folder "
                           "for the demo's outputs (e.g. -o imucal-demo)")
@@ -184,7 +189,7 @@ def demo_cmd(
     output = check_demo_folder(output_dir, force)
     t0 = time.perf_counter()
     try:
-        output.mkdir(parents=True, exist_ok=True)
+        output.mkdir(exist_ok=True)
         (output / DEMO_MARKER).write_text("written by `imucal demo`: a later demo may replace "
                                           "the files in this folder\n")
     except OSError as exc:

@@ -75,10 +75,11 @@ def simulate_cmd(
     DLPF, bias random walk, temperature drift, the Earth's rotation and local gravity. Truth
     (attitude, rates, the true errors and noise parameters) is stored in the session for tests
     and evaluation."""
-    from imucal.io.output import atomic_output, refuse_existing
+    from imucal.io.output import atomic_output, check_output_folders, refuse_existing
     from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
     refuse_existing("-o", output, force)
+    check_output_folders({"-o": output})  # before simulating; -o never creates folders
     scenario_name = Scenario(scenario).value
 
     settings = SimSettings(
@@ -90,7 +91,6 @@ def simulate_cmd(
                               scale_tempco_ppm_per_c=scale_tempco),
     )
     sim = simulate(settings)
-    output.parent.mkdir(parents=True, exist_ok=True)
     with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
                   TimeRemainingColumn(), console=console, transient=True,
                   disable=sim.n_out < 200_000) as progress:
