@@ -94,11 +94,79 @@ def test_a_flipped_bit_in_a_written_session_costs_one_chunk(tmp_path, name):
 
 
 def test_writers_chunk_about_a_second_at_the_nominal_rate_or_a_minimum(tmp_path):
+    """Uncompressed and zstd chunks, whose only check is the chunk's CRC, hold about a second;
+    LZ4 chunks 16384 samples (a flipped bit costs one of their checksummed blocks)."""
     for rate, expected in ((100.0, 2048), (1000.0, 2048), (5000.0, 5000), (1e6, 16384),
                            (float("nan"), 16384)):
+        for compression in ("zstd", ""):
+            w = SessionWriter(tmp_path / f"r{rate}{compression}.mcap", SensorConfig(rate_hz=rate),
+                              compression=compression)
+            assert w.chunk_samples == expected
+            w.close()
         w = SessionWriter(tmp_path / f"r{rate}.mcap", SensorConfig(rate_hz=rate))
-        assert w.chunk_samples == expected
+        assert w.chunk_samples == 16384
         w.close()
+
+
+def _lz4_blocks(frame: bytes) -> list[tuple[int, int]]:
+    """(start, end) in the frame of every block: its size word, data and checksum."""
+    from imucal.session import records as mr
+
+    pos, _flg = mr.lz4_frame_layout(frame)
+    out = []
+    while (n := int.from_bytes(frame[pos : pos + 4], "little")) != 0:
+        out.append((pos, pos + 8 + (n & 0x7FFFFFFF)))
+        pos = out[-1][1]
+    return out
+
+
+BLOCK_RECORDS = -(-(1 << 16) // 61) + 1
+"""The most 61-byte /imu/raw records that overlap one 64 KB block."""
+
+
+@pytest.mark.parametrize("planned", [True, False], ids=["planned", "general"])
+def test_a_flipped_bit_in_an_lz4_chunk_costs_one_block_not_the_chunk(tmp_path, monkeypatch,
+                                                                    planned):
+    """An LZ4 chunk of 16384 samples (16 s at 1 kHz) is 16 checksummed 64 KB blocks: a bit
+    flipped anywhere in it — in a block's data, its checksum, its size word (the chain of blocks
+    breaks and the reader finds the next block by scanning), the frame's header — costs the
+    samples of at most one block (≈ 1.07 s at 1 kHz), and every sample kept is as written."""
+    from imucal.session import reader as rd
+    from imucal.session import records as mr
+
+    monkeypatch.setattr(rd, "_PLANNED", planned)
+    n = 3 * 16384
+    raw, counter, dev, log = _samples(n, 1000.0)
+    raw[:, 0] = np.random.default_rng(1).integers(-3000, 3000, n)
+    path = tmp_path / "s.mcap"
+    with SessionWriter(path, SensorConfig(rate_hz=1000.0)) as w:
+        w.write_samples(raw, counter, dev, log)
+    (start, length, k) = _sample_chunks(path)[1]
+    assert k == 16384
+    data = path.read_bytes()
+    frame_at = data.index(mr.LZ4_MAGIC, start)
+    blocks = _lz4_blocks(data[frame_at : start + length])
+    assert len(blocks) == 16
+    rng = np.random.default_rng(2)
+    places = [frame_at + int(x) for x in rng.integers(0, blocks[-1][1], 12)]  # anywhere
+    places += [frame_at + a + int(rng.integers(0, 4)) for a, _ in blocks[::5]]  # size words
+    places += [frame_at + b - 2 for _a, b in blocks[1::7]]  # checksums
+    places += [frame_at + 4, frame_at + 5, frame_at + 9]  # FLG, BD, content size
+    for at in places:
+        bad = tmp_path / "bad.mcap"
+        b = bytearray(data)
+        b[at] ^= 1 << int(rng.integers(8))
+        bad.write_bytes(bytes(b))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            s = read_session(bad)
+        lost = n - s.samples
+        assert lost <= BLOCK_RECORDS, (at - frame_at, lost)
+        assert s.dropped == lost
+        c = s.counter.astype(np.int64)
+        assert np.array_equal(s.raw, raw[c]) and np.array_equal(s.log_time_ns, log[c])
+        if lost:
+            assert s.truncated and "CRC" in s.truncation
 
 
 def _three_chunks(tmp_path):

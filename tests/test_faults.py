@@ -170,7 +170,7 @@ FAULTS = {"flips": 0, "truncations": 0}
 class Written:
     """A session written with known content, its bytes, and where each record lies."""
 
-    def __init__(self, directory: Path, compression: str) -> None:
+    def __init__(self, directory: Path, compression: str, chunk: int = CHUNK) -> None:
         from imucal.session.writer import SessionWriter
 
         rng = np.random.default_rng(11)
@@ -181,10 +181,10 @@ class Written:
         self.log = (1_700_000_000_000_000_000 + np.arange(n, dtype=np.uint64) * 1_000_000)
         self.q = rng.normal(size=(n, 4))
         self.omega = rng.normal(size=(n, 3))
-        self.path = directory / f"w{compression or 'none'}.mcap"
+        self.path = directory / f"w{compression or 'none'}{chunk}.mcap"
         with SessionWriter(self.path, SensorConfig(source="serial"), with_truth=True,
                            truth_params={"gravity": 9.81}, compression=compression,
-                           chunk_samples=CHUNK) as w:
+                           chunk_samples=chunk) as w:
             w.write_samples(self.raw, self.counter, self.dev, self.log)
             w.write_truth(self.counter, self.q, self.omega, self.log)
             w.write_pose(Pose(0, 10, 400, "z up", [0.0, 0.0, 1.0]), int(self.log[10]))
@@ -215,9 +215,13 @@ class Written:
         return ("raw" if cid == 1 else "truth"), run["payload"]["counter"].copy()
 
 
-@pytest.fixture(scope="module", params=["", "lz4", "zstd"], ids=["none", "lz4", "zstd"])
+@pytest.fixture(scope="module", params=[("", CHUNK), ("lz4", CHUNK), ("zstd", CHUNK),
+                                        ("lz4", N_SAMPLES)],
+                ids=["none", "lz4", "zstd", "lz4-blocks"])
 def written(request, tmp_path_factory) -> Written:
-    return Written(tmp_path_factory.mktemp("w"), request.param)
+    """Chunks of 500 samples (one LZ4 block each), and one chunk per channel of several LZ4
+    blocks (lz4-blocks: 3 for the samples, 5 for the truth), where damage costs a block."""
+    return Written(tmp_path_factory.mktemp("w"), *request.param)
 
 
 def read_damaged(w: Written, data: bytes, tmp: Path):
@@ -261,6 +265,39 @@ def assert_keeps_undamaged_chunks(w: Written, s, damaged: list[tuple[int, int]],
         assert set(counters.tolist()) <= have[kind], f"undamaged {kind} chunk at {a} lost"
 
 
+def assert_keeps_sound_blocks(w: Written, s, damaged: list[tuple[int, int]]):
+    """Every sample (and truth record) wholly inside an LZ4 block that no flip touched is in
+    ``s``, when the flips in its chunk hit only blocks (their data, checksum or size word): the
+    rest of the chunk is read as written, from its sound blocks."""
+    from imucal.session import schema as ss
+
+    have = {"raw": set(s.counter.tolist()),
+            "truth": set() if s.truth is None else set(s.truth.counter.tolist())}
+    for a, b in w.chunks:
+        ch = mr.parse_chunk(memoryview(w.data)[a + 9 : b])
+        if ch.compression != "lz4" or w.chunk_counters(a, b) is None:
+            continue
+        frame_at = b - len(ch.data)
+        layout = mr.lz4_frame_layout(bytes(ch.data))
+        assert layout is not None
+        pos, blocks = layout[0], []
+        while (n := int.from_bytes(w.data[frame_at + pos : frame_at + pos + 4], "little")):
+            blocks.append((frame_at + pos, frame_at + pos + 8 + (n & 0x7FFFFFFF)))
+            pos += 8 + (n & 0x7FFFFFFF)
+        hits = [x for x, _ in damaged if a <= x < b]
+        if any(not any(p <= x < q for p, q in blocks) for x in hits):
+            continue  # the chunk's header or the frame's: only the chunk's fate is asserted
+        kind, counters = w.chunk_counters(a, b)
+        size = (ss.SAMPLE_RECORD if kind == "raw" else ss.TRUTH_RECORD).itemsize
+        for i, (p, q) in enumerate(blocks):
+            if any(p <= x < q for x in hits):
+                continue
+            lo, hi = i * mr.LZ4_BLOCK_BYTES, (i + 1) * mr.LZ4_BLOCK_BYTES
+            whole = [c for k, c in enumerate(counters.tolist())
+                     if lo <= k * size and (k + 1) * size <= hi]
+            assert set(whole) <= have[kind], f"sound block {i} of the {kind} chunk at {a} lost"
+
+
 def _flip(data: bytes, flips: list[tuple[int, int]]) -> bytes:
     b = bytearray(data)
     for pos, bit in flips:
@@ -300,6 +337,7 @@ def test_bit_flips_never_yield_unwritten_samples_and_repair_keeps_good_chunks(
     if all(pos >= written.first_chunk for pos, _ in flips):  # the header region is intact
         assert s is not None
         assert_keeps_undamaged_chunks(written, s, flips, len(written.data))
+        assert_keeps_sound_blocks(written, s, flips)
         fixed = tmp_path / "fixed.mcap"
         write_session(fixed, s)
         again = read_session(fixed)

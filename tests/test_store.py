@@ -211,8 +211,11 @@ def test_wrong_schema_is_refused(tmp_path):
 def test_copies_past_the_preallocation_equal_the_reference(tmp_path, monkeypatch, capacity):
     """Runs past a sink's preallocated rows (a damaged or missing count) are copied on the main
     thread into parts; those, and the rows the workers filled before, equal the mcap library's
-    reading of the same file."""
+    reading of the same file. (The general path: the planned one sizes its output from the
+    message indexes.)"""
     from imucal.session import reader as rd
+
+    monkeypatch.setattr(rd, "_PLANNED", False)
 
     n = 40_000
     raw, counter, dev, log = random_samples(n, seed=11)
@@ -255,3 +258,113 @@ def test_runs_before_a_malformed_record_in_a_sound_chunk_are_kept(tmp_path):
     assert s.samples == n + 10
     assert np.array_equal(s.raw[:n], raw) and np.array_equal(s.counter[:n], counter)
     assert np.array_equal(s.raw[n:], raw[:10])
+
+
+def _read_both(path, monkeypatch):
+    """The session read by the planned path and by the general one (warnings kept apart)."""
+    from imucal.session import reader as rd
+
+    out = []
+    for planned in (True, False):
+        monkeypatch.setattr(rd, "_PLANNED", planned)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            out.append((read_session(path), [str(w.message) for w in caught]))
+    return out
+
+
+def assert_same_session(a, b) -> None:
+    for f in ("raw", "counter", "device_time_us", "log_time_ns"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+        assert getattr(a, f).dtype == getattr(b, f).dtype, f
+    assert (a.truth is None) == (b.truth is None)
+    if a.truth is not None:
+        for f in ("counter", "q", "omega"):
+            assert np.array_equal(getattr(a.truth, f), getattr(b.truth, f)), f
+    assert a.poses == b.poses and a.channels == b.channels and a.metadata == b.metadata
+    assert (a.truncated, a.truncation, a.recovered_bytes, a.dropped, a.lost_before,
+            a.lost_after) == (b.truncated, b.truncation, b.recovered_bytes, b.dropped,
+                              b.lost_before, b.lost_after)
+
+
+@pytest.mark.parametrize("compression", ["lz4", "zstd", ""])
+def test_planned_path_equals_general_path(tmp_path, monkeypatch, compression):
+    """The planned path (workers fill the rows each chunk's message index gives it) and the
+    general one (the main thread places every run) read the same arrays, poses and counts:
+    several channels, uneven pieces, LZ4 chunks of several blocks; and the mcap library reads
+    the same samples."""
+    n = 70_000
+    raw, counter, dev, log = random_samples(n, seed=21)
+    q = np.random.default_rng(3).normal(size=(n, 4))
+    path = tmp_path / "p.mcap"
+    with SessionWriter(path, SensorConfig(rate_hz=1000.0), with_truth=True, ros_imu=True,
+                       compression=compression) as w:
+        for a in range(0, n, 9999):
+            s = slice(a, a + 9999)
+            w.write_samples(raw[s], counter[s], dev[s], log[s])
+            w.write_truth(counter[s], q[s], q[s, :3], log[s])
+            w.write_pose(Pose(a // 9999, a, a + 100, "z up"), int(log[a]))
+    (fast, fast_warn), (general, general_warn) = _read_both(path, monkeypatch)
+    assert not fast.truncated and not fast_warn and not general_warn
+    assert_same_session(fast, general)
+    assert np.array_equal(fast.raw, raw) and np.array_equal(fast.truth.q, q)
+    assert len(fast.poses) == 8
+    slow = read_session_reference(path)
+    assert np.array_equal(fast.raw, slow["raw"]) and np.array_equal(fast.log_time_ns, slow["log_time"])
+
+
+def test_planned_path_equals_general_path_on_damage(tmp_path, monkeypatch):
+    """Flipped bits in LZ4 chunks of several blocks: both paths keep the same messages (those
+    of the sound blocks), name the same damage and count the same losses."""
+    n = 40_000
+    raw, counter, dev, log = random_samples(n, seed=22)
+    path = tmp_path / "d.mcap"
+    with SessionWriter(path, SensorConfig(rate_hz=1000.0), with_truth=True) as w:
+        w.write_samples(raw, counter, dev, log)
+        w.write_truth(counter, np.ones((n, 4)), np.zeros((n, 3)), log)
+    data = path.read_bytes()
+    rng = np.random.default_rng(4)
+    first = data.index(b"\x04\x22\x4d\x18")  # the first chunk's LZ4 frame
+    for at in rng.integers(first, len(data) - 1000, 6):
+        bad = tmp_path / "bad.mcap"
+        b = bytearray(data)
+        b[at] ^= 1 << int(rng.integers(8))
+        bad.write_bytes(bytes(b))
+        (fast, _), (general, _) = _read_both(bad, monkeypatch)
+        assert_same_session(fast, general)
+        c = fast.counter.astype(np.int64)
+        assert np.array_equal(fast.raw, raw[c]) and np.array_equal(fast.log_time_ns, log[c])
+
+
+@pytest.mark.parametrize("options", [
+    {"block_linked": False, "block_checksum": True},  # as imucal writes them
+    {"block_linked": False},
+    {"block_linked": True},  # sessions written before independent blocks
+    {"block_linked": False, "block_checksum": True, "content_checksum": True,
+     "store_size": False},
+], ids=["imucal", "no-checksums", "linked", "content-checksum"])
+@pytest.mark.parametrize("decoder", ["ctypes", "lz4.block"])
+def test_decoding_lz4_into_a_buffer_equals_lz4_frame(monkeypatch, options, decoder):
+    """records.decompress_into (block by block into a reused buffer) equals lz4.frame's
+    decompress, with the LZ4 library's block decoder or with lz4.block (its fallback), on
+    compressible data, incompressible data (blocks stored raw) and a short last block; and it
+    refuses a frame that does not decode to the declared size."""
+    import os
+
+    import lz4.frame
+
+    from imucal.session import records as mr
+
+    if decoder == "lz4.block":
+        monkeypatch.setattr(mr, "_LZ4_DECODE", False)
+    else:
+        assert mr._lz4_block_decoder() is not None
+    rng = np.random.default_rng(0)
+    data = rng.integers(0, 20, 300_000).astype(np.uint8).tobytes() + os.urandom(70_000) + bytes(9)
+    frame = lz4.frame.compress(data, **options)
+    out = np.empty(len(data) + 100, np.uint8)
+    got = mr.decompress_into(frame, "lz4", len(data), out)
+    assert bytes(got) == data == lz4.frame.decompress(frame)
+    for size in (len(data) - 1, len(data) + 1):
+        with pytest.raises(ValueError):
+            mr.decompress_into(frame, "lz4", size, out)

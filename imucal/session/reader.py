@@ -12,6 +12,7 @@ complete record; the session is marked ``truncated``.
 
 from __future__ import annotations
 
+import itertools
 import json
 import struct
 import threading
@@ -20,7 +21,7 @@ import zlib
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -135,13 +136,15 @@ class _ChunkJob:
     (``parsed`` is set), then, once the main thread has given each run its output rows
     (``targets``, ``ready`` is set), its fields copied there."""
 
-    __slots__ = ("parsed", "ready", "items", "data", "error", "targets")
+    __slots__ = ("parsed", "ready", "items", "data", "note", "error", "targets")
 
     def __init__(self) -> None:
         self.parsed = threading.Event()
         self.ready = threading.Event()
         self.items: list[ChunkItem] | None = None
-        self.data: bytes = b""
+        self.data: Any = b""
+        self.note: tuple[int, str] | None = None
+        """(bytes lost, why) of a damaged chunk whose sound blocks were kept."""
         self.error: BaseException | None = None
         self.targets: list[tuple[_Sink, int] | None] = []
 
@@ -275,6 +278,8 @@ class _Reader:
         # in such a file is damage; after damage, only chunks are believed (a jump into the
         # middle of a damaged chunk must not yield its records as top-level messages).
         strict = library.startswith("imucal")
+        if strict and allowed is _DATA_OPS:
+            allowed = _DATA_OPS - {mr.OP_MESSAGE}  # imucal writes every message in a chunk
         pos = after_header
         while True:
             if pos + _HEAD > limit:
@@ -440,7 +445,7 @@ class _Reader:
         GIL, which made 2048-sample chunks load 4x as long as 16384-sample ones."""
         for job, body, length in group:
             try:
-                job.data = self.decompress_chunk(body, length)
+                job.data, job.note = self.decompress_chunk(body, length, specs)
                 job.items = parse_chunk_records(job.data, specs)
             except BaseException as exc:  # handed to the main thread, which judges it
                 job.error = exc
@@ -453,20 +458,49 @@ class _Reader:
                 if target is not None:
                     target[0].copy(run, target[1])
 
-    def decompress_chunk(self, body: int, length: int) -> bytes:
+    def decompress_chunk(self, body: int, length: int, specs: ChannelSpecs | None = None,
+                         out: np.ndarray | None = None) -> tuple[Any, tuple[int, str] | None]:
+        """(the chunk's records, None) once they decompress and pass the CRC check: a view of
+        ``out`` (a buffer the worker reuses) when given and large enough, else their own bytes.
+        A damaged LZ4 chunk of checksummed blocks gives (the messages of its sound blocks,
+        (bytes lost, why)) instead (:func:`salvage_records`, with ``specs``); any other damage
+        raises ``_Corrupt``."""
         ch = mr.parse_chunk(memoryview(self.buf.read(body, length)))  # no copy of the data
+        size = ch.uncompressed_size
         try:
-            data = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
-        except ValueError as exc:
-            raise _Corrupt(str(exc)) from None
-        except Exception as exc:  # corrupt compressed data
-            raise _Corrupt(f"chunk does not decompress ({exc})") from None
-        if len(data) != ch.uncompressed_size:
-            raise _Corrupt("chunk is shorter than it declares")
-        if _CHECK_CRC and ch.crc and mr.crc32(data) != ch.crc:
-            raise _Corrupt("chunk fails its CRC check")
+            try:
+                if out is not None and size <= len(out):
+                    data = mr.decompress_into(ch.data, ch.compression, size, out)
+                else:
+                    data = mr.decompress(ch.data, ch.compression, size)
+            except ValueError as exc:  # data that do not decode cannot have the CRC either
+                if ch.compression not in _COMPRESSIONS:
+                    raise _Corrupt(str(exc)) from None
+                raise _Corrupt(f"chunk fails its CRC check ({exc})") from None
+            except Exception as exc:  # corrupt compressed data
+                if "Checksum_invalid" in str(exc):  # the LZ4 library checked the blocks
+                    raise _Corrupt("chunk fails its CRC check (an LZ4 block fails its "
+                                   "checksum)") from None
+                raise _Corrupt(f"chunk fails its CRC check (it does not decompress: {exc})"
+                               ) from None
+            if len(data) != size:
+                raise _Corrupt("chunk fails its CRC check (it is shorter than it declares)")
+            if _CHECK_CRC and ch.crc and mr.crc32(data) != ch.crc:
+                raise _Corrupt("chunk fails its CRC check")
+        except _Corrupt as why:
+            if ch.compression != "lz4" or specs is None:
+                raise
+            kept = salvage_records(*mr.lz4_salvage(ch.data, size), specs)
+            if kept is None:
+                raise
+            data, k, total = kept
+            self.compressions.add(ch.compression)
+            lost = (length + _HEAD) * (total - k) // total
+            del why  # worded alike however it showed (a block's checksum, the CRC, the size)
+            return data, (lost, f"chunk fails its CRC check; {k} of its {total} messages kept, "
+                                "from the LZ4 blocks that pass their own checksums")
         self.compressions.add(ch.compression)
-        return data
+        return data, None
 
     def specs(self) -> ChannelSpecs:
         return {cid: (dtype, sink.spec) for cid, (dtype, sink) in self.fixed.items()}
@@ -523,6 +557,152 @@ class _Reader:
         return int(mr._U64.unpack_from(self.buf.read(body + 16, 8), 0)[0])
 
     def process(self, items: list[tuple[int, int, int]]) -> None:
+        """Handle the top-level records in file order: those before the first chunk here, then
+        the chunks by :meth:`process_planned` when the file is laid out as imucal writes it,
+        else by :meth:`process_general`."""
+        first = next((i for i, it in enumerate(items) if it[0] == mr.OP_CHUNK), len(items))
+        self.process_general(items[:first])
+        rest = items[first:]
+        plan = self.plan(rest) if _PLANNED else None
+        if plan is None or not self.process_planned(rest, plan):
+            self.process_general(rest)
+
+    # ------------------------------------------------------------------ 3a: the planned path
+    def plan(self, rest: list[tuple[int, int, int]]) -> list[_Planned] | None:
+        """Where each chunk's records go, from its message index records (read before any chunk
+        is decompressed): a chunk whose only channel is a fixed-size one, with as many entries as
+        its uncompressed size holds records, fills the next rows of that channel's output; a
+        chunk whose message indexes name no fixed-size channel (poses) is handled whole. None
+        (the general path) for any other layout: a chunk without message indexes, channels mixed
+        in a chunk, a count that does not match, messages or channel records among the chunks."""
+        chunks: list[tuple[int, int, int, dict[int, int]]] = []
+        sizes = iter(self.chunk_sizes)
+        for op, body, length in rest:
+            if op == mr.OP_CHUNK:
+                chunks.append((body, length, next(sizes, -1), {}))
+            elif op == mr.OP_MESSAGE_INDEX:
+                cid, nbytes = struct.unpack("<HI", self.buf.read(body, 6))
+                if not chunks or cid in chunks[-1][3]:
+                    return None
+                chunks[-1][3][cid] = nbytes // 16
+            elif op != mr.OP_METADATA:
+                return None
+        rows: dict[int, int] = {}
+        plan = []
+        for body, length, size, counts in chunks:
+            fixed = [cid for cid in counts if cid in self.fixed]
+            if not counts or (fixed and len(counts) > 1):
+                return None
+            if not fixed:
+                plan.append(_Planned(body, length, None, 0, 0))
+                continue
+            cid = fixed[0]
+            n = counts[cid]
+            if n == 0 or n * self.fixed[cid][0].itemsize != size:
+                return None
+            plan.append(_Planned(body, length, cid, n, rows.get(cid, 0)))
+            rows[cid] = rows.get(cid, 0) + n
+        return plan
+
+    def process_planned(self, rest: list[tuple[int, int, int]], plan: list[_Planned]) -> bool:
+        """Read the chunks as planned (:meth:`plan`): worker threads take the next chunk, read,
+        decompress (into a buffer each reuses, so no fresh memory per chunk), CRC-check it,
+        check that its records are the planned channel's, and copy their fields into the rows
+        planned for them — no hand-off to the main thread per chunk. A damaged chunk leaves its
+        rows empty (or partly filled from its sound blocks), and the rows are closed up at the
+        end. Returns False, having changed nothing, when a chunk's records are not what its
+        message index says (then the general path reads the file)."""
+        total: dict[int, int] = {}
+        for c in plan:
+            if c.cid is not None:
+                total[c.cid] = c.start + c.n
+        out = {cid: {f: np.empty((n, *shape), dt) for f, (dt, shape) in
+                     self.fixed[cid][1].spec.items()} for cid, n in total.items()}
+        dest = {cid: {f: _row_bytes(a) for f, a in arrays.items()} for cid, arrays in out.items()}
+        checks = {cid: _RecordCheck(self.fixed[cid][0], cid) for cid in total}
+        specs = self.specs()
+        largest = max((c.n * self.fixed[c.cid][0].itemsize for c in plan if c.cid is not None),
+                      default=0)
+        results: list[Any] = [None] * len(plan)
+        taken = itertools.count()
+        stop = threading.Event()
+
+        def work() -> None:
+            buf = np.empty(largest, np.uint8)
+            while not stop.is_set() and (i := next(taken)) < len(plan):
+                c = plan[i]
+                try:
+                    data, note = self.decompress_chunk(c.body, c.length, specs,
+                                                       buf if c.cid is not None else None)
+                except _Corrupt as why:
+                    results[i] = (0, None, None, (c.length + _HEAD, str(why)))
+                    continue
+                if c.cid is None:
+                    results[i] = bytes(data)
+                    continue
+                rec = np.frombuffer(data, self.fixed[c.cid][0])
+                if len(rec) > c.n or (note is None and len(rec) != c.n) or not checks[c.cid](rec):
+                    results[i] = False
+                    stop.set()
+                    return
+                payload = rec["payload"]
+                for f, dst in dest[c.cid].items():
+                    dst[c.start : c.start + len(rec)] = _row_bytes(
+                        rec[f] if f == "log_time" else payload[f])
+                seq = rec["sequence"]
+                results[i] = (len(rec), int(seq[0]), int(seq[-1]), note) if len(rec) else \
+                    (0, None, None, note)
+
+        with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
+            for future in [pool.submit(work) for _ in range(_WORKERS)]:
+                future.result()
+        if stop.is_set():
+            return False
+        others = {}
+        for i, c in enumerate(plan):  # chunks of other channels: nothing of a fixed one inside
+            if c.cid is None and isinstance(results[i], bytes):
+                items = parse_chunk_records(results[i], specs)
+                if items is None or any(cid is not None for cid, _ in items):
+                    return False
+                others[i] = items
+        kept: dict[int, list[tuple[int, int]]] = {cid: [] for cid in total}
+        for i, c in enumerate(plan):
+            r = results[i]
+            if i in others:
+                self.apply(others[i])
+                continue
+            if isinstance(r, bytes):
+                continue
+            n, first, last, note = r
+            if note is not None:
+                self.damaged.append((c.body - _HEAD, *note))
+            if c.cid is None:
+                continue
+            kept[c.cid].append((c.start, n))
+            sink = self.fixed[c.cid][1]
+            if n:
+                sink.first_seq = first if sink.first_seq is None else sink.first_seq
+                sink.last_seq = last
+        for op, body, length in rest:
+            if op == mr.OP_METADATA:
+                try:
+                    name, values = mr.parse_metadata(self.buf.read(body, length))
+                    self.metadata[name] = values
+                except (struct.error, ValueError, UnicodeDecodeError):
+                    self.damaged.append((body - _HEAD, length + _HEAD, "malformed metadata"))
+        for cid, runs in kept.items():
+            sink = self.fixed[cid][1]
+            arrays = out[cid]
+            if any(n < c_n for (_, n), c_n in zip(runs, [c.n for c in plan if c.cid == cid],
+                                                 strict=True)):  # close up the damaged rows
+                arrays = {f: np.concatenate([a[s : s + n] for s, n in runs])
+                          for f, a in arrays.items()}
+            sink.arrays, sink.parts = arrays, []
+            sink.n = sum(n for _, n in runs)
+        return True
+
+    # ------------------------------------------------------------------ 3b: the general path
+    def process_general(self, items: list[tuple[int, int, int]]) -> None:
         """Handle the top-level records in file order. Chunks go through the worker threads
         (:meth:`run_chunk`), up to ``_AHEAD`` ahead of the one the main thread is placing; the
         main thread only judges each chunk, places its runs and handles the small records."""
@@ -565,6 +745,8 @@ class _Reader:
                             try:
                                 if job.error is not None:
                                     raise job.error
+                                if job.note is not None:
+                                    self.damaged.append((pos, *job.note))
                                 if job.items is None:
                                     self.apply(parse_chunk_records(job.data, self.specs(), self)
                                                or [])
@@ -648,6 +830,43 @@ class _Corrupt(Exception):
     pass
 
 
+_PLANNED = True
+"""Read files laid out as imucal writes them by :meth:`_Reader.process_planned`; tests turn it
+off to compare with the general path (:meth:`_Reader.process_general`)."""
+
+
+class _Planned(NamedTuple):
+    """One chunk in :meth:`_Reader.plan`: its record, and the channel, count and first output
+    row of its records (``cid`` None: a chunk of other messages, handled whole)."""
+
+    body: int
+    length: int
+    cid: int | None
+    n: int
+    start: int
+
+
+class _RecordCheck:
+    """Whether a run of records are all messages of one fixed-size channel, as the general path
+    checks them (:func:`take_run`), in three comparisons per record: opcode with the length's
+    low bytes, the length's high bytes with the channel id, and the CDR header."""
+
+    def __init__(self, dtype: np.dtype, cid: int) -> None:
+        length = dtype.itemsize - _HEAD
+        assert dtype.fields is not None
+        payload = dtype.fields["payload"][1]
+        self.view = np.dtype({"names": ["a", "b", "e"], "formats": ["<u8", "<u4", "<u4"],
+                              "offsets": [0, 7, payload], "itemsize": dtype.itemsize})
+        self.a = (mr.OP_MESSAGE | length << 8) & (1 << 64) - 1
+        self.b = (length >> 48) & 0xFFFF | cid << 16
+        self.e = ss.CDR_LE_HEADER
+
+    def __call__(self, records: np.ndarray) -> bool:
+        v = records.view(self.view)
+        return bool(np.all(v["a"] == self.a) and np.all(v["b"] == self.b)
+                    and np.all(v["e"] == self.e))
+
+
 def extract_fields(records: np.ndarray, spec: FieldSpec) -> dict[str, np.ndarray]:
     """Compact copies of a fixed channel's fields from a structured array of records."""
     payload = records["payload"]
@@ -666,6 +885,42 @@ def take_run(data: bytes, pos: int, cid: int, dtype: np.dtype):
     if not np.all(run["payload"]["encap"] == ss.CDR_LE_HEADER):
         raise ImucalError("messages are not little-endian plain CDR: not written by imucal")
     return k * dtype.itemsize, run
+
+
+def salvage_records(size: int, ranges: list[tuple[int, bytes]], specs: ChannelSpecs
+                    ) -> tuple[bytes, int, int] | None:
+    """The messages of a damaged chunk that lie wholly in its sound parts: ``ranges`` are
+    (offset, bytes) of the decompressed chunk of ``size`` bytes known to be as written (its LZ4
+    blocks that pass their checksums, :func:`imucal.session.records.lz4_salvage`). Only a
+    chunk of one fixed-size channel's records, back to back from its start (as imucal writes
+    them), can be framed without its lost bytes: every whole record at a multiple of the record
+    size in the sound parts must be a message of that channel with the sequence number its place
+    gives, or nothing is kept. Returns (the kept records, how many, how many the chunk held)."""
+    merged: list[tuple[int, bytes]] = []
+    for off, blob in ranges:  # adjacent sound blocks: the record across their border is whole
+        if merged and merged[-1][0] + len(merged[-1][1]) == off:
+            merged[-1] = (merged[-1][0], merged[-1][1] + blob)
+        else:
+            merged.append((off, blob))
+    for cid, (dtype, _spec) in specs.items():
+        it = dtype.itemsize
+        if size % it:
+            continue
+        runs, places = [], []
+        for off, blob in merged:
+            k0, k1 = -(-off // it), (off + len(blob)) // it
+            if k1 > k0:
+                runs.append(np.frombuffer(blob, dtype, count=k1 - k0, offset=k0 * it - off))
+                places.append(np.arange(k0, k1, dtype=np.int64))
+        if not runs:
+            continue
+        rec, k = np.concatenate(runs), np.concatenate(places)
+        ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == it - _HEAD)
+        ok &= (rec["channel_id"] == cid) & (rec["payload"]["encap"] == ss.CDR_LE_HEADER)
+        shift = (rec["sequence"].astype(np.int64) - k) % (1 << 32)
+        if ok.all() and np.all(shift == shift[0]):
+            return rec.tobytes(), len(rec), size // it
+    return None
 
 
 def parse_chunk_records(data: bytes, specs: ChannelSpecs, reader: _Reader | None = None,

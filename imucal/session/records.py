@@ -177,8 +177,11 @@ def compress(data: bytes, compression: str) -> bytes:
         import lz4.frame
 
         # Independent blocks: 2.5–5 % smaller than linked ones on these records, at the same
-        # speed both ways (docs/session-format.md, "Size"); every LZ4 frame decoder reads them.
-        return lz4.frame.compress(data, compression_level=0, block_linked=False, store_size=True)
+        # speed both ways, and each can be decoded alone; with its checksum (xxHash-32 of the
+        # compressed block, 4 bytes per 64 KB) a damaged chunk loses one block, not the chunk
+        # (docs/session-format.md, "Layout and robustness"). Every LZ4 frame decoder reads them.
+        return lz4.frame.compress(data, compression_level=0, block_linked=False,
+                                  block_checksum=True, store_size=True)
     if compression == "zstd":
         import zstandard
 
@@ -199,6 +202,229 @@ def decompress(data, compression: str, size: int) -> bytes:
 
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+# ----------------------------------------------------------------------------- LZ4 blocks
+LZ4_MAGIC = b"\x04\x22\x4d\x18"
+LZ4_BLOCK_BYTES = 1 << 16
+"""Decompressed bytes of every block but the last in the frames imucal writes (the frame
+format's smallest block size; block maximum size code 4 in the BD byte)."""
+_LZ4_FLG_INDEPENDENT = 0x20
+_LZ4_FLG_BLOCK_CHECKSUM = 0x10
+_LZ4_FLG_CONTENT_SIZE = 0x08
+_LZ4_FLG_CONTENT_CHECKSUM = 0x04
+_LZ4_STORED = 0x80000000
+"""The high bit of a block's size word: the block is stored uncompressed."""
+
+
+def _lz4_block_decoder():
+    """The LZ4 library's ``LZ4_decompress_safe`` (the block decoder every LZ4 frame decoder
+    runs), from the ``lz4`` package's own extension, called through ctypes: it decodes straight
+    into memory the caller reuses, without holding the GIL. None if the extension does not
+    export it (then :func:`decompress_into` decodes each block with ``lz4.block.decompress``)."""
+    try:
+        import ctypes
+
+        import lz4.block._block as ext
+
+        f = ctypes.CDLL(ext.__file__).LZ4_decompress_safe
+    except (ImportError, OSError, AttributeError):  # pragma: no cover - depends on the build
+        return None
+    f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+    f.restype = ctypes.c_int
+    return f
+
+
+_LZ4_DECODE: object = None
+"""The block decoder once looked up (False: none), see :func:`_lz4_block_decoder`."""
+
+
+def lz4_frame_layout(frame) -> tuple[int, int] | None:
+    """(where the first block starts, FLG byte) of an LZ4 frame, or None if its header is not
+    one of the frame format's."""
+    if len(frame) < 7 or bytes(frame[:4]) != LZ4_MAGIC:
+        return None
+    flg = frame[4]
+    if flg >> 6 != 1 or flg & 0x03:
+        return None
+    return 7 + (8 if flg & _LZ4_FLG_CONTENT_SIZE else 0), flg
+
+
+def decompress_into(data, compression: str, size: int, out):
+    """Decompress a chunk's records into ``out`` (a uint8 numpy array of at least ``size``
+    bytes that the caller reuses, so no fresh memory is faulted in per chunk) and return the
+    ``size`` bytes as a view of it; equal to :func:`decompress`, which it falls back to for
+    other codecs and LZ4 frames of linked blocks. Raises ValueError when the data do not
+    decode to exactly ``size`` bytes (the block checksums are left to the chunk's CRC)."""
+    import numpy as np
+
+    global _LZ4_DECODE
+    if compression == "":
+        if len(data) != size:
+            raise ValueError("chunk is shorter than it declares")
+        return np.frombuffer(data, np.uint8)
+    layout = lz4_frame_layout(data) if compression == "lz4" else None
+    if layout is None or not layout[1] & _LZ4_FLG_INDEPENDENT:
+        whole = decompress(data, compression, size)
+        if len(whole) != size:
+            raise ValueError("chunk is shorter than it declares")
+        return np.frombuffer(whole, np.uint8)
+    if _LZ4_DECODE is None:
+        _LZ4_DECODE = _lz4_block_decoder() or False
+    pos, flg = layout
+    src = np.frombuffer(data, np.uint8)
+    base, dst = src.ctypes.data, out.ctypes.data
+    tail = 4 if flg & _LZ4_FLG_BLOCK_CHECKSUM else 0
+    end, o = len(src), 0
+    got: int
+    while True:
+        if pos + 4 > end:
+            raise ValueError("LZ4 frame ends inside a block")
+        (word,) = _U32.unpack_from(data, pos)
+        pos += 4
+        if word == 0:
+            break
+        n = word & ~_LZ4_STORED
+        if pos + n + tail > end or n > LZ4_BLOCK_BYTES:
+            raise ValueError("LZ4 block runs past the frame")
+        room = min(size - o, LZ4_BLOCK_BYTES)
+        if word & _LZ4_STORED:
+            if n > room:
+                raise ValueError("LZ4 frame decodes to more than the chunk declares")
+            out[o : o + n] = src[pos : pos + n]
+            got = n
+        elif _LZ4_DECODE:
+            got = _LZ4_DECODE(base + pos, dst + o, n, room)  # type: ignore[operator]
+        else:
+            import lz4.block
+
+            try:
+                block = lz4.block.decompress(src[pos : pos + n], uncompressed_size=room)
+            except lz4.block.LZ4BlockError:
+                got = -1
+            else:
+                got = len(block)
+                out[o : o + got] = np.frombuffer(block, np.uint8)
+        if got < 0 or (got < LZ4_BLOCK_BYTES and o + got < size):
+            raise ValueError("LZ4 block does not decode")
+        o += got
+        pos += n + tail
+    if o != size:
+        raise ValueError("chunk is shorter than it declares")
+    return out[:size]
+
+
+_LZ4_ONE_BLOCK_HEAD: dict[int, bytes] = {}
+
+
+def _lz4_block_alone(frame, pos: int, n: int, tail: int) -> bytes | None:
+    """The block at ``pos`` (its size word) decoded on its own and checked against its
+    checksum, as a frame of that one block (so the LZ4 library checks it); None if it fails."""
+    import lz4.frame
+
+    head = _LZ4_ONE_BLOCK_HEAD.get(tail)
+    if head is None:
+        head = _LZ4_ONE_BLOCK_HEAD[tail] = lz4.frame.compress(
+            b"", block_linked=False, block_checksum=bool(tail), store_size=False,
+            content_checksum=False)[:7]
+    try:
+        return lz4.frame.decompress(head + bytes(frame[pos : pos + 4 + n + tail])
+                                    + b"\0\0\0\0")
+    except RuntimeError:
+        return None
+
+
+def lz4_salvage(frame, size: int) -> tuple[int, list[tuple[int, bytes]]]:
+    """The intact part of a damaged LZ4 frame of independent, checksummed blocks (as imucal
+    writes them): (offset in the decompressed chunk of ``size`` bytes, bytes) of every block
+    that passes its own checksum and whose place is known, in order. Every block but the last
+    holds :data:`LZ4_BLOCK_BYTES`, so block i starts at i × 64 KB: i is counted from the frame's
+    start while the chain of size words holds; past a block whose size word is damaged, the next
+    block that checks out is found by scanning, and the blocks from there to the end mark are
+    counted back from the last. Frames without block checksums (written before, or by other
+    tools) give nothing: there a damaged block cannot be told from a sound one. Returns the
+    decompressed size too: the frame's own content size when its header checks out (the
+    chunk's ``size`` may be the damaged field), else ``size``."""
+    import lz4.frame
+    import numpy as np
+
+    layout = lz4_frame_layout(frame)
+    try:
+        info = lz4.frame.get_frame_info(bytes(frame[:32]))  # checks the header's checksum
+    except RuntimeError:
+        layout = None
+    else:
+        size = info["content_size"] or size
+    flg = layout[1] if layout else 0x78  # a damaged header: imucal's own frame layout
+    pos = layout[0] if layout else 15
+    if not flg & _LZ4_FLG_BLOCK_CHECKSUM or not flg & _LZ4_FLG_INDEPENDENT:
+        return size, []
+    src = np.frombuffer(frame, np.uint8)
+    end, tail = len(src), 4
+    blocks = -(-size // LZ4_BLOCK_BYTES)
+
+    def word(q: int) -> int:
+        return int.from_bytes(bytes(src[q : q + 4]), "little") if 0 <= q <= end - 4 else -1
+
+    def sized(q: int) -> int:
+        """The block's compressed size if its size word is plausible, else −1."""
+        w = word(q)
+        n = w & ~_LZ4_STORED
+        return n if w > 0 and n <= LZ4_BLOCK_BYTES and q + 4 + n + tail <= end else -1
+
+    def block_at(q: int) -> bytes | None:
+        n = sized(q)
+        return None if n < 0 else _lz4_block_alone(src, q, n, tail)
+
+    def is_end(q: int) -> bool:
+        return word(q) == 0 and end - q - 4 == (4 if flg & _LZ4_FLG_CONTENT_CHECKSUM else 0)
+
+    head: list[bytes | None] = []  # blocks from the start (None: damaged)
+    back: list[bytes | None] = []  # blocks after a break in the chain, up to the end mark
+    broken = False
+    while not is_end(pos):
+        block = block_at(pos)
+        n = sized(pos)
+        if block is None and not (n >= 0 and (is_end(pos + 8 + n)
+                                              or block_at(pos + 8 + n) is not None)):
+            # the size word is damaged too: scan for the next block that checks out
+            back, broken = [], True
+            pos = _lz4_resync(src, pos + 1, block_at, is_end)
+            if pos < 0:
+                back = []
+                break
+            continue
+        (back if broken else head).append(block)
+        pos += 8 + n
+    if len(head) + len(back) > blocks:  # the blocks do not add up: place only the first
+        back = []
+    placed = list(enumerate(head)) + list(enumerate(back, start=blocks - len(back)))
+    out = []
+    for i, block in placed:
+        at = i * LZ4_BLOCK_BYTES
+        if block is not None and len(block) == min(LZ4_BLOCK_BYTES, size - at):
+            out.append((at, block))
+    return size, out
+
+
+def _lz4_resync(src, start: int, block_at, is_end) -> int:
+    """The first position from ``start`` where a block that checks out (or the end mark)
+    begins, or −1. Only positions whose size word is plausible are tried."""
+    import numpy as np
+
+    end = len(src)
+    if end - start < 8:
+        return -1
+    a = src[start:].astype(np.uint32)
+    w = a[:-3] | a[1:-2] << 8 | a[2:-1] << 16 | a[3:] << 24
+    n = w & np.uint32(~_LZ4_STORED & 0xFFFFFFFF)
+    q = np.arange(start, start + len(w))
+    ok = ((n > 0) & (n <= LZ4_BLOCK_BYTES) & (q + 8 + n <= end)) | (w == 0)
+    for c in np.flatnonzero(ok):
+        p = int(q[c])
+        if is_end(p) or block_at(p) is not None:
+            return p
+    return -1
 
 
 # ----------------------------------------------------------------------------- decoding

@@ -26,11 +26,16 @@ TRUTH_CHANNEL = 2
 POSE_CHANNEL = 3
 ROS_IMU_CHANNEL = 4
 DEFAULT_CHUNK_SAMPLES = 16384
-"""The most samples in one chunk."""
+"""The most samples in one chunk, and the size of every LZ4 chunk: a flipped bit in one costs
+the messages of one 64 KB LZ4 block (about 1070 samples), not the chunk, because every block
+carries its own checksum and the reader keeps the messages of the sound ones
+(docs/session-format.md, "Layout and robustness"); the reader's cost per chunk is then paid
+for 16384 samples at once."""
 DEFAULT_CHUNK_S = 1.0
-"""A chunk holds about this much recording at the nominal rate (as a capture's one-second
-flushes make them), but at least :data:`MIN_CHUNK_SAMPLES`: a flipped bit fails one chunk's CRC,
-so it costs a chunk, not the recording (docs/session-format.md, "Layout and robustness")."""
+"""Uncompressed and zstd chunks, which have no checksum of their own smaller than the chunk,
+hold about this much recording at the nominal rate (as a capture's one-second flushes make
+them), but at least :data:`MIN_CHUNK_SAMPLES`: a flipped bit fails one chunk's CRC, so it costs
+a chunk, not the recording."""
 MIN_CHUNK_SAMPLES = 2048
 """Each chunk costs the reader a few numpy calls and GIL hand-offs between its threads: loading
 bench/bench_store.py's 4 M samples at 1 kHz took 4.6x as long in 1000-sample chunks as in
@@ -39,14 +44,19 @@ chunks to one worker task (best of interleaved loads, load average 2), so a chun
 shorter than this. Raising it trades damage for load time."""
 
 
-def chunk_samples_for(rate_hz: float) -> int:
-    """Samples per chunk for a nominal rate: about :data:`DEFAULT_CHUNK_S`, between
-    :data:`MIN_CHUNK_SAMPLES` and :data:`DEFAULT_CHUNK_SAMPLES`."""
+def chunk_samples_for(rate_hz: float, compression: str = "lz4") -> int:
+    """Samples per chunk: :data:`DEFAULT_CHUNK_SAMPLES` for LZ4 (damage costs a 64 KB block);
+    else about :data:`DEFAULT_CHUNK_S` at the nominal rate, between :data:`MIN_CHUNK_SAMPLES`
+    and :data:`DEFAULT_CHUNK_SAMPLES`."""
+    if compression == "lz4":
+        return DEFAULT_CHUNK_SAMPLES
     try:
         n = round(float(rate_hz) * DEFAULT_CHUNK_S)
     except (TypeError, ValueError, OverflowError):
         return DEFAULT_CHUNK_SAMPLES
     return int(min(DEFAULT_CHUNK_SAMPLES, max(MIN_CHUNK_SAMPLES, n)))
+
+
 DEFAULT_COMPRESSION = "lz4"
 
 
@@ -54,8 +64,9 @@ class SessionWriter:
     """Writes one session file.
 
     ``compression`` is "lz4" (default: fastest to read), "zstd" (smaller) or "" (none).
-    ``chunk_samples`` bounds a chunk; by default a chunk holds about a second at the
-    configuration's nominal rate (:func:`chunk_samples_for`), so damage costs a second.
+    ``chunk_samples`` bounds a chunk; by default (:func:`chunk_samples_for`) an LZ4 chunk
+    holds 16384 samples of 64 KB blocks that each carry a checksum, so damage costs a block
+    (about 1070 samples), and other chunks about a second at the configuration's nominal rate.
     ``ros_imu`` also writes every sample as a standard ``sensor_msgs/msg/Imu`` in SI on
     ``/imu/data`` (nominal sensitivities, sensor frame), for ROS tools (docs/session-format.md).
     Use as a context manager, or call :meth:`close`.
@@ -80,8 +91,8 @@ class SessionWriter:
     ) -> None:
         self.path = Path(path)
         self.compression = compression
-        self.chunk_samples = int(chunk_samples_for(config.rate_hz) if chunk_samples is None
-                                 else chunk_samples)
+        self.chunk_samples = int(chunk_samples_for(config.rate_hz, compression)
+                                 if chunk_samples is None else chunk_samples)
         self._scales = (config.accel_scale, config.gyro_scale)  # a bad config fails before
         self._f = _open_locked(self.path, exclusive)                # the file is touched
         self._pos = 0
