@@ -16,6 +16,7 @@ from imucal.algo.attitude.complementary import (
     complementary,
     complementary_masked,
     equivalent_time_constant,
+    step_cap,
 )
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
 from imucal.algo.attitude.offline_bias import (
@@ -195,13 +196,40 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
     k = s.gain_at(fs)
     if s.time_constant_s is not None:
         notes.append(f"T = {s.time_constant_s:g} s is K = {k:.6g} at {fs:g} Hz")
-    return FuseResult("complementary", complementary(g, a, t, k, bias=b), None, notes,
+    return FuseResult("complementary", complementary(g, a, t, k, bias=b,
+                                                     max_dt=step_cap(fs)), None, notes,
                       warnings=warnings)
 
 
+def gap_warning(data: ImuData) -> str | None:
+    """A warning when the samples have a gap longer than :func:`step_cap` (a dropout, a
+    paused log): the rotation across it is not measured. None without such gaps. Looks at the
+    time stamps a block at a time (no recording-sized temporary)."""
+    t, cap = data.t, step_cap(data.rate_hz)
+    count, longest, at = 0, 0.0, 0.0
+    for s in range(0, max(len(t) - 1, 0), 1 << 20):
+        d = np.diff(t[s:s + (1 << 20) + 1])
+        big = d > cap
+        if big.any():
+            count += int(big.sum())
+            j = int(np.argmax(d))
+            if d[j] > longest:
+                longest, at = float(d[j]), float(t[s + j])
+    if not count:
+        return None
+    return (f"{count:,} gap(s) in the samples longer than {cap:g} s, the longest {longest:.3g} s "
+            f"after t = {at:.1f} s: the rotation across a gap is not measured, so the attitude "
+            "after it is uncertain (the gyro method extrapolates the last rate; the filters "
+            "return to the accelerometer's tilt within their time constant)")
+
+
 def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
-    """Attitude at every sample by the method ``s`` is the settings of."""
-    return _fuse(data, s, PLAIN_ROWS)
+    """Attitude at every sample by the method ``s`` is the settings of; a gap in the samples
+    longer than :func:`step_cap` is warned (:func:`gap_warning`)."""
+    result = _fuse(data, s, PLAIN_ROWS)
+    if (w := gap_warning(data)) is not None:
+        result.warnings.append(w)
+    return result
 
 
 def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
@@ -475,7 +503,7 @@ def reference_free_score(data: ImuData, gain: float, held: np.ndarray,
     b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
     g = data.gyro - (b if b is not None else 0.0)
     gains = np.where(held, 1.0, gain)
-    roll, pitch = complementary_masked(g, data.accel, data.t, gains)
+    roll, pitch = complementary_masked(g, data.accel, data.t, gains, step_cap(data.rate_hz))
     w = max(3, int(round(0.25 * data.rate_hz)))
     r_a, p_a = tilt_angles(uniform_filter1d(data.accel, w, axis=0, mode="nearest"))
     if not scored.any():

@@ -19,33 +19,50 @@ from imucal._numba import njit
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.tilt import tilt_angles
 
+GAP_EXTRAPOLATION_S = 0.05
+"""Across a gap in the samples the rotation is not measured: the filter integrates a sample's
+rate over at most this much of the interval before it (or two nominal periods, when longer;
+:func:`step_cap`) and takes the rest as unmeasured, so the accelerometer brings roll and pitch
+back within the time constant. Extrapolating one sample's rate over a whole gap (a residual
+bias of 0.3 mrad/s over an hour's gap is 60°) is worse than no guess."""
 
-def _dt(t: np.ndarray) -> np.ndarray:
+
+def step_cap(rate_hz: float) -> float:
+    """The longest interval, s, over which a sample's rate is integrated (see
+    :data:`GAP_EXTRAPOLATION_S`): never shorter than two nominal sample periods, so every
+    ordinary step, jitter included, is integrated whole."""
+    return max(GAP_EXTRAPOLATION_S, 2.0 / rate_hz) if rate_hz > 0 else np.inf
+
+
+def _dt(t: np.ndarray, max_dt: float | None = None) -> np.ndarray:
     d = np.diff(t, prepend=t[0])
     if len(t) > 1:
         d[0] = t[1] - t[0]
+    if max_dt is not None:
+        np.minimum(d, max_dt, out=d)
     return d
 
 
-def complementary_angles(gyro, accel, t, gain: float):
-    """(roll, pitch, yaw) in rad."""
+def complementary_angles(gyro, accel, t, gain: float, max_dt: float | None = None):
+    """(roll, pitch, yaw) in rad; ``max_dt`` (s): the longest step integrated
+    (:func:`step_cap`; None: every step whole)."""
     k = float(gain)
     if not 0.0 <= k <= 1.0:
         raise ValueError("gain must be within 0..1")
-    roll, pitch = complementary_masked(gyro, accel, t, np.full(len(t), k))
-    dt = _dt(np.asarray(t, float))
+    roll, pitch = complementary_masked(gyro, accel, t, np.full(len(t), k), max_dt)
+    dt = _dt(np.asarray(t, float), max_dt)
     yaw = np.cumsum(gyro[:, 2] * dt) - gyro[0, 2] * dt[0]
     return roll, pitch, yaw
 
 
-def complementary_angles_reference(gyro, accel, t, gain: float):
+def complementary_angles_reference(gyro, accel, t, gain: float, max_dt: float | None = None):
     """:func:`complementary_angles` as a first-order IIR filter by ``scipy.signal.lfilter``."""
     from scipy import signal
 
     k = float(gain)
     if not 0.0 <= k <= 1.0:
         raise ValueError("gain must be within 0..1")
-    dt = _dt(np.asarray(t, float))
+    dt = _dt(np.asarray(t, float), max_dt)
     roll_a, pitch_a = tilt_angles(accel)
     out = []
     for w, acc in ((gyro[:, 0], roll_a), (gyro[:, 1], pitch_a)):
@@ -67,9 +84,10 @@ def _masked(w, acc, dt, gains, out):
         out[i] = y
 
 
-def complementary_masked(gyro, accel, t, gains: np.ndarray):
-    """Roll and pitch (rad) with a per-sample gain (1 where the accelerometer is held out)."""
-    dt = _dt(np.asarray(t, float))
+def complementary_masked(gyro, accel, t, gains: np.ndarray, max_dt: float | None = None):
+    """Roll and pitch (rad) with a per-sample gain (1 where the accelerometer is held out);
+    ``max_dt`` as :func:`complementary_angles`'."""
+    dt = _dt(np.asarray(t, float), max_dt)
     roll_a, pitch_a = tilt_angles(accel)
     res = []
     for c, acc in ((0, roll_a), (1, pitch_a)):
@@ -90,13 +108,15 @@ def _continue(y, w, acc, dt, k, out):
     return y
 
 
-def complementary(gyro, accel, t, gain: float = 0.95, bias=None) -> np.ndarray:
+def complementary(gyro, accel, t, gain: float = 0.95, bias=None,
+                  max_dt: float | None = None) -> np.ndarray:
     """The attitude quaternions (N×4) of :func:`complementary_angles` of ``gyro − bias``
     (``bias``: 3 values, rad/s, or None), a block of :data:`quaternion.BLOCK` rows at a time:
     the recursions carry their state from block to block, the yaw's running sum its total,
     and every other value is its row's own, so the result is
     ``from_euler(*complementary_angles(gyro − bias, …))`` to the bit with temporaries of a
-    block instead of ≈ 80 B per sample (issue 19 item 5; tests/test_memory.py)."""
+    block instead of ≈ 80 B per sample (issue 19 item 5; tests/test_memory.py). ``max_dt``
+    (s): the longest step integrated (:func:`step_cap`)."""
     k = float(gain)
     if not 0.0 <= k <= 1.0:
         raise ValueError("gain must be within 0..1")
@@ -116,6 +136,8 @@ def complementary(gyro, accel, t, gain: float = 0.95, bias=None) -> np.ndarray:
             np.subtract(t[1:e], t[:e - 1], out=dt[1:])
         else:
             np.subtract(t[s:e], t[s - 1:e - 1], out=dt)
+        if max_dt is not None:
+            np.minimum(dt, max_dt, out=dt)
         angles = []
         for c, acc in enumerate(tilt_angles(accel[s:e])):
             w = gyro[s:e, c] - b[c]
