@@ -493,7 +493,9 @@ def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
     (|error| < 2σ: the vertical axis drifting with the warm-up in level flight, which 6 axes
     do not observe, seed 1); the smoother's within 0.005 rad/s; the quaternion filter's
     horizontal axes within 0.005 rad/s; inclination quaternion ≤ 1.1 × VQF, smoother ≤
-    offline VQF, yaw drift of the quaternion filter ≤ VQF's."""
+    offline VQF, yaw drift of the quaternion filter ≤ VQF's and of the smoother ≤ offline
+    VQF's (its drift smoother holds the vertical axis where the rests put it: 2-17° against
+    21-91°; the two-pass Kalman bias before it drifted 22° on seed 0)."""
     p = tmp_path / "drone.mcap"
     simulate(SimSettings(scenario="drone", seed=seed, vibration_g=1.5)).write(p)
     d, truth = calibrated_with_truth(p)
@@ -508,6 +510,8 @@ def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
     assert rm["quaternion"] <= 1.1 * rm["vqf"], rm
     assert rm["smoother"] <= rm["vqf-offline"], rm
     assert _yaw_drift_deg(r["quaternion"].q, d.truth_q) <= _yaw_drift_deg(r["vqf"].q, d.truth_q)
+    assert _yaw_drift_deg(r["smoother"].q, d.truth_q) \
+        <= _yaw_drift_deg(r["vqf-offline"].q, d.truth_q)
 
 
 def test_still_start_before_take_off_teaches_the_bias(tmp_path):

@@ -67,6 +67,9 @@ class DriftSmootherSettings:
     imucal.sim.sensor_model)."""
     rest_min_s: float = 1.0
     """Rest samples a node needs within its interval for a rest measurement, s."""
+    abstain_ratio: float = 0.5
+    """A constant (k, S) direction whose posterior variance exceeds this fraction of its
+    prior's (prior-whitened) keeps the prior's value: the data weigh less than the prior."""
     turn_margin_tau: float = 2.0
     """Nodes within this many tau_s of a coordinated turn measure no tilt: the two-way
     low-pass spreads the turn's accelerometer (g/cos φ along the body z axis) about that far
@@ -180,9 +183,21 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     i_s = 6 + (3 if use_t else 0) if s.scale else None
     step = 3.0 * tau_s if s.step_s is None else s.step_s
     m = max(1, int(round(step * rate_hz)))
+    if s.turn_margin_tau > 0 and leave_out.any():
+        from scipy.ndimage import binary_dilation
+
+        r = max(1, int(round(s.turn_margin_tau * tau_s * rate_hz)))
+        clean = ~binary_dilation(leave_out, np.ones(2 * r + 1, bool))
+    else:
+        clean = ~leave_out
     nodes = np.arange(0, n, m)
-    if nodes[-1] != n - 1:
-        nodes = np.append(nodes, n - 1)
+    # a stretch between turns that no node of the grid measures gets one at its middle: the
+    # tilt after a turn against the one before it is what observes the bias the turn integrated
+    d = np.diff(np.concatenate([[0], clean.astype(int), [0]]))
+    for a, z in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+        if not np.any((nodes >= a) & (nodes < z)):
+            nodes = np.append(nodes, (a + z - 1) // 2)
+    nodes = np.unique(np.append(nodes, n - 1))
     J = len(nodes)
     tn = t[nodes]
     dt = np.diff(t, append=t[-1])  # sample k's reading turns the step k → k+1
@@ -193,18 +208,12 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         out[-1] = x[nodes[-2]:nodes[-1]].sum(axis=0)
         return out
 
-    # rest measurements: the samples at rest within half a step of a node
-    half = m // 2
-    lo, hi = np.maximum(nodes - half, 0), np.minimum(nodes + half + 1, n)
+    # rest measurements: the samples at rest nearer to a node than to its neighbours
+    mid = (nodes[:-1] + nodes[1:] + 1) // 2
+    lo, hi = np.concatenate([[0], mid]), np.concatenate([mid, [n]])
     n_rest = np.array([int(rest[a:z].sum()) for a, z in zip(lo, hi, strict=True)])
     rest_nodes = np.flatnonzero(n_rest >= max(3, s.rest_min_s * rate_hz))
-    if s.turn_margin_tau > 0 and leave_out.any():
-        from scipy.ndimage import binary_dilation
-
-        r = max(1, int(round(s.turn_margin_tau * tau_s * rate_hz)))
-        acc_ok = ~binary_dilation(leave_out, np.ones(2 * r + 1, bool))[nodes]
-    else:
-        acc_ok = ~leave_out[nodes]
+    acc_ok = clean[nodes]
     sigma = np.tile(c_sigma0, (n, 1))
     # the linearisation: c's trajectory and the constants so far (each run estimates the
     # corrections to them, with the priors kept on the totals: the guess and zero)
@@ -282,7 +291,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
             d = np.asarray(prior_p)
             p_tot = p_lin + xs[-1, 6:]  # constants: the same smoothed value at every node
             lam, V = np.linalg.eigh(Ps[-1, 6:, 6:] / np.outer(d, d))
-            kept = d * (V @ np.where(lam > 0.5, 0.0, V.T @ (p_tot / d)))
+            kept = d * (V @ np.where(lam > s.abstain_ratio, 0.0, V.T @ (p_tot / d)))
             dp = kept - p_tot
             for j in range(J):
                 xs[j, 3:6] += Ps[j, 3:6, 6:] @ np.linalg.solve(Ps[j, 6:, 6:], dp)
