@@ -260,7 +260,7 @@ def test_quaternion_filter_kernel_equals_reference():
         filter_reference,
         initial_variance,
         run_quaternion_filter,
-        temperature_variance,
+        temperature_offset,
     )
 
     rng = np.random.default_rng(5)
@@ -282,7 +282,7 @@ def test_quaternion_filter_kernel_equals_reference():
                           (None, None, rng.normal(0, 0.01, (n, 3)))):
         fast = run_quaternion_filter(g, a, t, q0, s, b0, s0, fixed, temp=temp)
         ref = filter_reference(g, a, t, c, q0, np.zeros(3) if b0 is None else b0,
-                               initial_variance(s, s0), fixed, temperature_variance(temp, t, s),
+                               initial_variance(s, s0), fixed, temperature_offset(temp, t, s),
                                aligned=s0 is not None)
         assert np.allclose(fast.q, ref.q, atol=1e-10)
         assert np.allclose(fast.bias, ref.bias, atol=1e-12)
@@ -292,9 +292,11 @@ def test_quaternion_filter_kernel_equals_reference():
         if fixed is None:  # rest at the start is used; the steady turn is not
             assert fast.rest[:400].any() and not fast.rest[1100 + 200:1500].any()
             assert fast.turning[1200:1500].all() and not fast.turning[:500].any()
-            # the turn's bias updates before it was confirmed are taken back
-            k0 = 1100 + int(np.argmax(fast.turning[1100:]))
-            assert np.array_equal(fast.bias[1490], fast.bias[k0 - 1])
+            # the turn's bias updates before it was confirmed are taken back (seen without the
+            # temperature, whose coefficient moves the bias with θ)
+            const = run_quaternion_filter(g, a, t, q0, s, b0, s0, fixed)
+            k0 = 1100 + int(np.argmax(const.turning[1100:]))
+            assert np.array_equal(const.bias[1490], const.bias[k0 - 1])
 
 
 def test_bias_estimate_within_truth_on_a_flight(flight):
@@ -512,6 +514,37 @@ def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
     assert _yaw_drift_deg(r["quaternion"].q, d.truth_q) <= _yaw_drift_deg(r["vqf"].q, d.truth_q)
     assert _yaw_drift_deg(r["smoother"].q, d.truth_q) \
         <= _yaw_drift_deg(r["vqf-offline"].q, d.truth_q)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_temperature_coefficient_carries_the_bias_through_motion(seed):
+    """A level sensor warming at 0.03 °C/s, its bias b + c·(T − 25 °C) with c drawn within the
+    datasheet's ±0.16 deg/s/°C: still for 20 s, turning about the vertical (nothing observes
+    the bias: the rest gate refuses the turn rate, the accelerometer sees no tilt) for 40 s,
+    still again for 20 s at a 1.8 °C warmer temperature, then turning for 70 s more. The two
+    rests pin down c, which carries the bias through the last 70 s (2.1 °C): against the
+    truth, the error at the end is within 0.3 mrad/s + 20 % of the bias's change since the
+    second rest on every axis (a bias held since then errs by all of it, up to 5 mrad/s) and
+    within 3σ."""
+    from imucal.algo.attitude.quaternion_filter import run_quaternion_filter
+
+    rng = np.random.default_rng(seed)
+    fs, n = 100.0, 15000
+    t = np.arange(n) / fs
+    temp = 25.0 + 0.03 * t + rng.normal(0, 0.01, n)
+    c = rng.uniform(-1, 1, 3) * np.radians(0.16)
+    bias = rng.uniform(-0.02, 0.02, 3) + np.outer(temp - 25.0, c)
+    w = np.zeros((n, 3))
+    w[((t >= 20) & (t < 60)) | (t >= 80), 2] = 0.2
+    g = w + bias + rng.normal(0, 1e-3, (n, 3))
+    a = np.tile([0.0, 0.0, 9.81], (n, 1)) + rng.normal(0, 0.02, (n, 3))
+    r = run_quaternion_filter(g, a, t, np.array([1.0, 0, 0, 0]), b0=g[:100].mean(axis=0),
+                              b0_sigma=np.full(3, 2e-4), temp=temp)
+    assert r.rest[(t > 70) & (t < 80)].all() and not r.rest[t > 82].any()
+    err = r.bias[-1] - bias[-1]
+    change = np.abs(bias[-1] - bias[int(80 * fs)])
+    assert np.all(np.abs(err) < 3e-4 + 0.2 * change), (err, change)
+    assert np.all(np.abs(err) < 3 * r.bias_sigma[-1]), (err, r.bias_sigma[-1])
 
 
 def test_still_start_before_take_off_teaches_the_bias(tmp_path):

@@ -203,7 +203,7 @@ def test_live_attitude_kernel_equals_its_python_form(flight_1khz, monkeypatch):
     data = load_imu(flight_1khz)
     sizes = [7] * 400
     fast = feed(la_mod.LiveAttitude(data.rate_hz), data, sizes)
-    for name in ("_run", "_init_state", "temperature_variance_chunk"):
+    for name in ("_run", "_init_state", "temperature_offset_chunk"):
         monkeypatch.setattr(la_mod, name, getattr(qf, name).py_func)
     monkeypatch.setattr(qf, "_inv3", qf._inv3.py_func)
     slow = feed(la_mod.LiveAttitude(data.rate_hz), data, sizes)

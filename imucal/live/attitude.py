@@ -4,19 +4,17 @@ sample by sample or chunk by chunk, its whole state carried between calls.
 The offline function starts its low-passes, detectors, strapdown and bias covariance afresh
 at every call, so it cannot be fed 10-sample chunks; its loop, quaternion_filter._run, keeps
 that whole state in one array, which here persists between calls (the same compiled loop, not
-a copy of it; the temperature's term comes from quaternion_filter.temperature_variance_chunk,
+a copy of it; the temperature's term comes from quaternion_filter.temperature_offset_chunk,
 its low-pass carried between calls too). Fed in chunks of any size, :class:`LiveAttitude`
 gives, sample for sample, the attitude ``imucal fuse --method quaternion`` gives on the whole
 recording: the same start attitude (mean tilt of the first 0.5 s), the same initial alignment
 (``still_start``: when the first second is still, its mean gyro reading and σ start the bias),
-the same opening of the bias estimate by the temperature's changes. tests/test_live.py keeps
+the same temperature term of the bias estimate. tests/test_live.py keeps
 the two equal. It holds back the first second to find that start, as the offline method does,
 and emits those attitudes once it has them.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -30,7 +28,7 @@ from imucal.algo.attitude.quaternion_filter import (
     _run,
     initial_variance,
     start_accel,
-    temperature_variance_chunk,
+    temperature_offset_chunk,
 )
 from imucal.algo.attitude.tilt import initial_attitude
 
@@ -57,12 +55,11 @@ class LiveAttitude:
         self.coef = QuaternionCoefficients.from_settings(
             settings, np.arange(3) / self.rate_hz).as_array()
         self.state = np.zeros(STATE_SIZE)
-        self.temp_state = np.zeros(2)
-        """The temperature low-pass's state (temperature_variance_chunk)."""
-        dt = 1.0 / self.rate_hz  # quaternion_filter.temperature_variance, per sample
+        self.temp_state = np.zeros(3)
+        """The temperature low-pass's state (temperature_offset_chunk)."""
+        dt = 1.0 / self.rate_hz  # quaternion_filter.temperature_offset, per sample
         self.temp_al = dt / (settings.temperature_tau_s + dt)
-        self.tempco2 = math.radians(settings.bias_tempco_dps_per_c) ** 2 \
-            if settings.bias_tempco_dps_per_c > 0 else 0.0
+        self.use_temp = settings.bias_tempco_dps_per_c > 0
         self._held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._held_n = 0
         self.started = False
@@ -97,14 +94,14 @@ class LiveAttitude:
         n = len(t)
         if n == 0:
             return np.zeros((0, 4)), t
-        p_extra = np.empty(n)
-        temperature_variance_chunk(temp, self.temp_al, self.tempco2, self.temp_state, p_extra)
+        theta = np.empty(n)
+        temperature_offset_chunk(temp, self.temp_al, self.use_temp, self.temp_state, theta)
         q = np.empty((n, 4))
         b = np.empty((n, 3))
         p = np.empty((n, 3))
         rest = np.zeros(n, np.bool_)
         turn = np.zeros(n, np.bool_)
-        _run(gyro, accel, t, p_extra, _NO_FIXED_BIAS, False, self.coef,
+        _run(gyro, accel, t, theta, _NO_FIXED_BIAS, False, self.coef,
              t[1] - t[0] if n > 1 else 1.0 / self.rate_hz, self.state, q, b, p, rest, turn)
         self.bias = b[-1].copy()
         self.bias_sigma = np.sqrt(np.maximum(p[-1], 0.0))

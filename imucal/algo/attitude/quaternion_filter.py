@@ -8,9 +8,17 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
      in an inertial frame but not in the sensor frame, are filtered away rather than followed;
   3. the inclination correction q_c (a rotation about horizontal axes) turns the low-passed a_I
      to vertical, fully, at every step; the output is q = q_c ⊗ q_g;
-  4. gyro bias b: a three-state Kalman filter (state b, covariance P, rad/s) —
-       * prediction: P grows by the bias drift allowed (``bias_forgetting_s``), never beyond
-         its initial value;
+  4. gyro bias: a Kalman filter whose state is (b, c), the bias b + c·θ with θ = T − T₀ the
+     sensor's low-passed temperature less its start (rad/s, rad/s/°C; covariance P, 6×6; c's
+     prior uniform within the datasheet's bound ``bias_tempco_dps_per_c``; without a
+     temperature θ = 0 and it is the three-state filter of b). A warming sensor's bias moves
+     with its temperature in one direction: a random walk in T (P opened by tempco²·|ΔT|)
+     would forget what each observation of the bias said, while c keeps it, so the rest
+     before take-off and every tilt that observes an axis pin the slope down —
+       * prediction: P(b) grows by the bias drift allowed (``bias_forgetting_s``), never beyond
+         its initial value; c does not drift;
+       * every measurement below is of the bias now, H·(b + c·θ): its matrix for (b, c) is
+         [H, θ·H];
        * in motion the correction of step 3 is the measurement: a bias error δb makes the
          estimate turn by R·δb per second, which the correction takes back, so
          −c/dt ≈ lp(R)·b_true (R the attitude's rotation matrix, lp the same low-pass as step 2,
@@ -27,10 +35,10 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          accelerometer steady: their short averages (``rest_short_tau_s``, which removes motor
          vibration above a few hertz) within thresholds of their long averages for
          ``rest_s``, and the low-passed gyro consistent with the bias estimate (a χ² gate on
-         the innovation with P). A slow turn or a hover that is still turning is steady, but
-         its rate is far from the bias and fails the gate: the filter abstains instead of
-         learning the turn rate as bias.
-     The bias σ over time is √diag(P).
+         the innovation with the bias's covariance). A slow turn or a hover that is still
+         turning is steady, but its rate is far from the bias and fails the gate: the filter
+         abstains instead of learning the turn rate as bias.
+     The bias σ over time is √diag of the bias's covariance, [I, θI]·P·[I, θI]ᵀ.
   5. coordinated turns are left out: a turn banked φ reads g/cos φ along the body z axis, so
      the accelerometer alone would call it level. While the accelerometer's norm averaged over
      ``disturbance_tau_s`` exceeds the gravity seen when still by ``disturbance_mps2`` and the
@@ -110,8 +118,10 @@ class QuaternionFilterSettings:
     """Weight of the pseudo-measurement pulling the unobservable (world-vertical) part of the
     bias to zero, relative to a motion measurement."""
     bias_tempco_dps_per_c: float = 0.16
-    """How much the bias may move per °C (the datasheet's temperature coefficient bound): a
-    temperature change of ΔT adds (this)²·|ΔT|·1 °C to the bias variance (0: off)."""
+    """Bound of the bias's temperature coefficient (the datasheet's: ZRO ±20 deg/s over
+    −40…85 °C), deg/s/°C: with a temperature the bias is b + c·(T − T₀), c a Kalman state per
+    axis whose prior is uniform within ± this (σ = bound/√3); T the low-passed temperature, T₀
+    its start (0: c left out)."""
     temperature_tau_s: float = 10.0
     """Time constant of the temperature's low-pass for that, s."""
     bias_clip_dps: float = 2.0
@@ -153,7 +163,8 @@ _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
 _TAU, _REST_MIN, _REST_TAU, _REST_SHORT, _REST_GYR, _REST_ACC = 5, 6, 7, 8, 9, 10
 _P0, _V, _W_MOTION, _W_VERT, _REST_CORR, _CLIP, _GATE2, _DIST, _G, _ESTIMATE = range(11, 21)
 _GATE_VAR, _DIST_MAX, _DIST_TAU, _DIST_MIN, _TURN, _GRACE, _SETTLE = 21, 22, 23, 24, 25, 26, 27
-_N_COEF = 28
+_PC = 28
+_N_COEF = 29
 
 
 @dataclass(frozen=True)
@@ -191,6 +202,8 @@ class QuaternionCoefficients:
     turn_settle_s: float
     gravity_mps2: float
     estimate_bias: bool
+    tempco_p0: float = 0.0
+    """Prior variance of the temperature coefficient states, (rad/s/°C)²."""
 
     @classmethod
     def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray) -> QuaternionCoefficients:
@@ -214,7 +227,8 @@ class QuaternionCoefficients:
             disturbance_min_s=s.disturbance_min_s, disturbance_max_s=s.disturbance_max_s,
             disturbance_grace_s=s.disturbance_grace_s, turn_settle_s=s.turn_settle_s,
             gravity_mps2=s.gravity_mps2,
-            estimate_bias=s.bias_estimation)
+            estimate_bias=s.bias_estimation,
+            tempco_p0=math.radians(max(s.bias_tempco_dps_per_c, 0.0)) ** 2 / 3.0)
 
     def as_array(self) -> np.ndarray:
         a = np.zeros(_N_COEF)
@@ -230,6 +244,7 @@ class QuaternionCoefficients:
         a[_SETTLE] = self.turn_settle_s
         a[_G], a[_ESTIMATE] = self.gravity_mps2, 1.0 if self.estimate_bias else 0.0
         a[_GATE_VAR] = self.rest_gate_var
+        a[_PC] = self.tempco_p0
         return a
 
 
@@ -240,7 +255,7 @@ class QuaternionFilterResult:
     bias: np.ndarray
     """Gyro bias estimate, N×3, rad/s."""
     bias_sigma: np.ndarray
-    """1σ of the bias estimate, N×3, rad/s (√diag P)."""
+    """1σ of the bias estimate, N×3, rad/s (√diag of its covariance)."""
     rest: np.ndarray
     """Rest flags (rest updates of the bias), N."""
     turning: np.ndarray
@@ -277,54 +292,69 @@ def _gate_d2(P, gate_var, rg, b, S, Si):
 
 
 @njit(cache=True, nogil=True)
-def _kalman_update(P, H, e, w, b, S, Si, PHt, K, HP):
-    """In place: K = P·Hᵀ·(H·P·Hᵀ + diag w)⁻¹, b += K·e, P ← sym(P − K·H·P) (S, Si, PHt, K,
-    HP: scratch 3×3)."""
+def _kalman_update(P, H, th, e, w, x, S, Si, PHt, K):
+    """In place, for the state x = (b, c) (6) whose bias is b + c·th: with the measurement
+    matrix H (3×3, of the bias) it is H6 = [H, th·H]; K = P·H6ᵀ·(H6·P·H6ᵀ + diag w)⁻¹,
+    x += K·e, P ← sym(P − K·H6·P) (S, Si: scratch 3×3; PHt, K: scratch 6×3)."""
+    for i in range(6):
+        for j in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += (P[i, m] + th * P[i, 3 + m]) * H[j, m]
+            PHt[i, j] = acc
     for i in range(3):
         for j in range(3):
-            PHt[i, j] = P[i, 0] * H[j, 0] + P[i, 1] * H[j, 1] + P[i, 2] * H[j, 2]
-            HP[i, j] = H[i, 0] * P[0, j] + H[i, 1] * P[1, j] + H[i, 2] * P[2, j]
-    for i in range(3):
-        for j in range(3):
-            S[i, j] = H[i, 0] * PHt[0, j] + H[i, 1] * PHt[1, j] \
-                + H[i, 2] * PHt[2, j]
+            acc = 0.0
+            for m in range(3):
+                acc += H[i, m] * (PHt[m, j] + th * PHt[3 + m, j])
+            S[i, j] = acc
         S[i, i] += w[i]
     _inv3(S, Si)
-    for i in range(3):
+    for i in range(6):
         for j in range(3):
-            K[i, j] = PHt[i, 0] * Si[0, j] + PHt[i, 1] * Si[1, j] \
-                + PHt[i, 2] * Si[2, j]
+            K[i, j] = PHt[i, 0] * Si[0, j] + PHt[i, 1] * Si[1, j] + PHt[i, 2] * Si[2, j]
+    for i in range(6):
+        x[i] += K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
+    for i in range(6):  # K·H6·P = K·PHtᵀ (P symmetric)
+        for j in range(i, 6):
+            v = 0.5 * (P[i, j] + P[j, i]) - 0.5 * (
+                K[i, 0] * PHt[j, 0] + K[i, 1] * PHt[j, 1] + K[i, 2] * PHt[j, 2]
+                + K[j, 0] * PHt[i, 0] + K[j, 1] * PHt[i, 1] + K[j, 2] * PHt[i, 2])
+            P[i, j] = v
+            P[j, i] = v
+
+
+@njit(cache=True, nogil=True)
+def _bias_now(x, P, th, b, Pb):
+    """The bias b = x[:3] + x[3:]·th and its covariance Pb (3×3) from the state (x, P)."""
     for i in range(3):
-        b[i] += K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
-    for i in range(3):
+        b[i] = x[i] + x[3 + i] * th
         for j in range(3):
-            S[i, j] = P[i, j] - (K[i, 0] * HP[0, j] + K[i, 1] * HP[1, j]
-                                 + K[i, 2] * HP[2, j])
-    for i in range(3):
-        for j in range(3):
-            P[i, j] = 0.5 * (S[i, j] + S[j, i])
+            Pb[i, j] = P[i, j] + th * (P[i, 3 + j] + P[3 + i, j]) + th * th * P[3 + i, 3 + j]
 
 
 N_LP = 14
 """Low-pass channels of the filter: the accelerometer in frame I (3), R (9) and R·b (2)."""
 # the state, one array, so that the loop can run over a whole recording (run_quaternion_filter)
 # or chunk by chunk (imucal.live.attitude) with the same code: strapdown q_g, correction q_c,
-# bias b, covariance P (row-major), the two low-pass stages s1, s2 and output y, their
-# snapshots at a turn's start, the rest and turn detectors' averages (long/short gyro and
-# accelerometer, the disturbance average), then the scalars (rest, steady, disturbance and
-# calm times, vertical rate, gravity seen when still, time of the last sample), the turn's
-# snapshot of b and P, the settle time, the gyro's variance about its long average
-_QG, _QC, _BS, _PS = 0, 4, 8, 11
-_S1, _S2, _Y, _SN1, _SN2, _SNY = 20, 34, 48, 62, 76, 90
-_RG, _RS, _RA, _RSA, _RD = 104, 107, 110, 113, 116
-_REST_T, _STEADY_T, _DIST_T, _CALM_T, _WZ, _GREF, _TPREV = range(119, 126)
-_SNB, _SNP, _SETTLE_T, _RV = 126, 129, 138, 139
-STATE_SIZE = 142
+# the bias state x = (b, c) (the bias b + c·(T − T₀)), its covariance P (6×6, row-major), the
+# two low-pass stages s1, s2 and output y, their snapshots at a turn's start, the rest and turn
+# detectors' averages (long/short gyro and accelerometer, the disturbance average), then the
+# scalars (rest, steady, disturbance and calm times, vertical rate, gravity seen when still,
+# time of the last sample), the turn's snapshot of x and P, the settle time, the gyro's
+# variance about its long average
+_QG, _QC, _BS, _PS = 0, 4, 8, 14  # _BS: the state x = (b, c), 6; _PS: its P, 6×6
+_S1, _S2, _Y, _SN1, _SN2, _SNY = 50, 64, 78, 92, 106, 120
+_RG, _RS, _RA, _RSA, _RD = 134, 137, 140, 143, 146
+_REST_T, _STEADY_T, _DIST_T, _CALM_T, _WZ, _GREF, _TPREV = range(149, 156)
+_SNB, _SNP, _SETTLE_T, _RV = 156, 162, 198, 199  # snapshots of x (6) and P (36)
+STATE_SIZE = 202
 
 
 @njit(cache=True, nogil=True)
 def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
-    """The filter's start, into ``state`` (STATE_SIZE): q_g = 1, q_c = q0, P = diag(p0), the
+    """The filter's start, into ``state`` (STATE_SIZE): q_g = 1, q_c = q0, x = (b0, 0),
+    P = diag(p0, the temperature coefficients' prior), the
     low-passes steady at the first sample (accelerometer, R of q0, R·b0), the detectors at the
     first sample, gravity as configured, no sample before. ``aligned``: the start is an
     alignment at rest; if not (q0 and acc0 from an accelerometer that carries the motion), the
@@ -337,7 +367,8 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
         state[_QC + i] = q0[i]
     for i in range(3):
         state[_BS + i] = b0[i]
-        state[_PS + 4 * i] = p0[i]
+        state[_PS + 7 * i] = p0[i]
+        state[_PS + 7 * (3 + i)] = coef[_PC]
     x0 = np.empty(N_LP)
     x0[0], x0[1], x0[2] = acc0[0], acc0[1], acc0[2]
     for j in range(3):  # the columns of R: the unit vectors rotated
@@ -368,20 +399,21 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
         state[_RD + i] = acc0[i]
     state[_GREF] = coef[_G]
     state[_TPREV] = np.nan
-    for i in range(3):
-        state[_SNB + i] = b0[i]
-        state[_SNP + 4 * i] = p0[i]
+    for i in range(6):
+        state[_SNB + i] = state[_BS + i]
+    for i in range(36):
+        state[_SNP + i] = state[_PS + i]
     state[_SETTLE_T] = np.inf if aligned else 0.0
     for i in range(3):  # the largest deviation the rest detector accepts, until measured
         state[_RV + i] = coef[_REST_GYR] ** 2 / 3.0
 
 
 @njit(cache=True, nogil=True)
-def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, out_b, out_p,
+def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out_b, out_p,
          out_rest, out_turn):
     """The per-sample loop, over one chunk (or the whole recording), in place on ``state``
-    (from :func:`_init_state`). Inputs gyr, acc (N×3), t (N), p_extra (N: bias variance added
-    at each sample besides the drift, from the temperature: :func:`temperature_variance`);
+    (from :func:`_init_state`). Inputs gyr, acc (N×3), t (N), theta (N: the low-passed
+    temperature less its start, °C, the temperature coefficients' factor: :func:`temperature_offset`);
     ``fixed_bias`` (N×3, used instead of the estimate when ``use_fixed``); coefficients
     ``coef`` (QuaternionCoefficients.as_array); ``dt0``: the interval before the first sample
     when none came before (t[1] − t[0]); outputs out_q (N×4), out_b, out_p (N×3, bias and its
@@ -394,11 +426,14 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     m = N_LP
     gw, gx, gy, gz = state[_QG], state[_QG + 1], state[_QG + 2], state[_QG + 3]
     cw, cx, cy, cz = state[_QC], state[_QC + 1], state[_QC + 2], state[_QC + 3]
-    b = np.empty(3)
-    P = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            P[i, j] = state[_PS + 3 * i + j]
+    b = np.empty(3)  # the bias now, b + c·θ, and its covariance
+    Pb = np.empty((3, 3))
+    x = np.empty(6)
+    P = np.empty((6, 6))
+    for i in range(6):
+        x[i] = state[_BS + i]
+        for j in range(6):
+            P[i, j] = state[_PS + 6 * i + j]
     s1 = np.empty(m)
     s2 = np.empty(m)
     y = np.empty(m)
@@ -417,8 +452,8 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     wz = state[_WZ]
     g_ref = state[_GREF]
     t_prev = state[_TPREV]
-    snapb = np.empty(3)
-    snapp = np.empty(9)
+    snapb = np.empty(6)
+    snapp = np.empty(36)
     settle_time = state[_SETTLE_T]
     rv = np.empty(3)
     # the state's arrays copied out by loops (a slice copy costs numba ~0.5 s of compile)
@@ -429,16 +464,16 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
         snap1[i] = state[_SN1 + i]
         snap2[i] = state[_SN2 + i]
         snapy[i] = state[_SNY + i]
+    for i in range(6):
+        snapb[i] = state[_SNB + i]
     for i in range(3):
-        b[i] = state[_BS + i]
         rg[i] = state[_RG + i]
         rs[i] = state[_RS + i]
         ra[i] = state[_RA + i]
         rsa[i] = state[_RSA + i]
         rd[i] = state[_RD + i]
-        snapb[i] = state[_SNB + i]
         rv[i] = state[_RV + i]
-    for i in range(9):
+    for i in range(36):
         snapp[i] = state[_SNP + i]
     xin = np.empty(m)
     H = np.empty((3, 3))  # H, e, w: set whole by each update before use
@@ -446,9 +481,8 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     w = np.empty(3)
     S = np.empty((3, 3))
     Si = np.empty((3, 3))
-    PHt = np.empty((3, 3))
-    K = np.empty((3, 3))
-    HP = np.empty((3, 3))
+    PHt = np.empty((6, 3))
+    K = np.empty((6, 3))
     for k in range(n):
         if k > 0:
             dt = t[k] - t[k - 1]
@@ -456,8 +490,11 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
             dt = dt0
         else:
             dt = t[0] - t_prev
+        th = theta[k]
         if use_fixed:
             b[0], b[1], b[2] = fixed_bias[k, 0], fixed_bias[k, 1], fixed_bias[k, 2]
+        else:
+            _bias_now(x, P, th, b, Pb)
         # --- rest detection
         al = dt / (coef[_REST_TAU] + dt) if coef[_REST_TAU] > 0 else 1.0
         als = dt / (coef[_REST_SHORT] + dt) if coef[_REST_SHORT] > 0 else 1.0
@@ -480,7 +517,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
             # still, not turning (whatever the rest gate says): gravity's norm
             g_ref = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         if steady and estimate:  # χ² gate: the rest rate must be the bias, not a slow turn
-            d2 = _gate_d2(P, coef[_GATE_VAR], rg, b, S, Si)
+            d2 = _gate_d2(Pb, coef[_GATE_VAR], rg, b, S, Si)
             steady = d2 < coef[_GATE2]
         rest_time = rest_time + dt if steady else 0.0
         at_rest = rest_time >= coef[_REST_MIN]
@@ -499,10 +536,10 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                 snap1[i] = s1[i]
                 snap2[i] = s2[i]
                 snapy[i] = y[i]
-            for i in range(3):
-                snapb[i] = b[i]
-                for j in range(3):
-                    snapp[3 * i + j] = P[i, j]
+            for i in range(6):
+                snapb[i] = x[i]
+                for j in range(6):
+                    snapp[6 * i + j] = P[i, j]
         was = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
         calm_time = 0.0 if off_g else calm_time + dt
         # a turn stays one turn through dips shorter than disturbance_grace_s
@@ -517,10 +554,11 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                 s2[i] = snap2[i]
                 y[i] = snapy[i]
             if estimate:
-                for i in range(3):
-                    b[i] = snapb[i]
-                    for j in range(3):
-                        P[i, j] = snapp[3 * i + j]
+                for i in range(6):
+                    x[i] = snapb[i]
+                    for j in range(6):
+                        P[i, j] = snapp[6 * i + j]
+                _bias_now(x, P, th, b, Pb)
         if was and not disturbed:
             settle_time = 0.0
         else:
@@ -577,9 +615,9 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                     cw, cx, cy, cz = cw / nrm, cx / nrm, cy / nrm, cz / nrm
         # --- bias: Kalman prediction and update
         if estimate and dt > 0:
-            for i in range(3):
+            for i in range(3):  # the bias drifts; its temperature coefficient does not
                 if P[i, i] < coef[_P0]:
-                    P[i, i] += coef[_V] * dt + p_extra[k]
+                    P[i, i] += coef[_V] * dt
             update = False
             if at_rest:
                 for i in range(3):
@@ -605,23 +643,31 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
                     ei = -clip if -clip > e[i] else e[i]
                     e[i] = clip if clip < ei else ei
                 update = True
-            if update:  # K = P·Hᵀ·(H·P·Hᵀ + W)⁻¹, b += K·e, P −= K·H·P
-                _kalman_update(P, H, e, w, b, S, Si, PHt, K, HP)
+            if update:  # K = P·H6ᵀ·(H6·P·H6ᵀ + W)⁻¹, x += K·e, P −= K·H6·P
+                _kalman_update(P, H, th, e, w, x, S, Si, PHt, K)
+                _bias_now(x, P, th, b, Pb)
         ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
         if estimate and 0.0 < dist_time < coef[_DIST_MIN]:  # a turn pending: as before it
             for i in range(3):
-                out_b[k, i] = snapb[i]
-                out_p[k, i] = snapp[4 * i]
+                out_b[k, i] = snapb[i] + snapb[3 + i] * th
+                out_p[k, i] = snapp[7 * i] + 2.0 * th * snapp[6 * i + 3 + i] \
+                    + th * th * snapp[7 * (3 + i)]
+        elif estimate:  # from P after this sample's prediction (Pb may be from before it)
+            for i in range(3):
+                out_b[k, i] = b[i]
+                out_p[k, i] = P[i, i] + 2.0 * th * P[i, 3 + i] + th * th * P[3 + i, 3 + i]
         else:
             for i in range(3):
                 out_b[k, i] = b[i]
                 out_p[k, i] = P[i, i]
     state[_QG], state[_QG + 1], state[_QG + 2], state[_QG + 3] = gw, gx, gy, gz
     state[_QC], state[_QC + 1], state[_QC + 2], state[_QC + 3] = cw, cx, cy, cz
-    for i in range(3):
-        for j in range(3):
-            state[_PS + 3 * i + j] = P[i, j]
+    for i in range(6):
+        state[_BS + i] = x[i]
+        state[_SNB + i] = snapb[i]
+        for j in range(6):
+            state[_PS + 6 * i + j] = P[i, j]
     for i in range(m):
         state[_S1 + i] = s1[i]
         state[_S2 + i] = s2[i]
@@ -630,13 +676,11 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
         state[_SN2 + i] = snap2[i]
         state[_SNY + i] = snapy[i]
     for i in range(3):
-        state[_BS + i] = b[i]
         state[_RG + i] = rg[i]
         state[_RS + i] = rs[i]
         state[_RA + i] = ra[i]
         state[_RSA + i] = rsa[i]
         state[_RD + i] = rd[i]
-        state[_SNB + i] = snapb[i]
         state[_RV + i] = rv[i]
     state[_REST_T] = rest_time
     state[_STEADY_T] = steady_time
@@ -644,7 +688,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
     state[_CALM_T] = calm_time
     state[_WZ] = wz
     state[_GREF] = g_ref
-    for i in range(9):
+    for i in range(36):
         state[_SNP + i] = snapp[i]
     state[_SETTLE_T] = settle_time
     if n > 0:
@@ -654,7 +698,7 @@ def _run(gyr, acc, t, p_extra, fixed_bias, use_fixed, coef, dt0, state, out_q, o
 def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: QuaternionCoefficients,
                      q0: np.ndarray, b0: np.ndarray, p0: np.ndarray,
                      fixed_bias: np.ndarray | None = None,
-                     p_extra: np.ndarray | None = None,
+                     theta: np.ndarray | None = None,
                      aligned: bool = True) -> QuaternionFilterResult:
     """The plain Python version of :func:`_run` over a whole recording (same steps, numpy
     quaternion helpers and matrices; slow — for the test that keeps the two equal), started
@@ -666,8 +710,14 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     estimate = c.estimate_bias and fixed_bias is None
     q_g = np.array([1.0, 0.0, 0.0, 0.0])
     q_c = np.asarray(q0, float).copy()
-    b = np.asarray(b0, float).copy()
-    P = np.diag(np.asarray(p0, float))
+    x = np.concatenate([np.asarray(b0, float), np.zeros(3)])  # (b, c): bias b + c·θ
+    P = np.diag(np.concatenate([np.asarray(p0, float), np.full(3, c.tempco_p0)]))
+    th_all = np.zeros(n) if theta is None else np.asarray(theta, float)
+
+    def h6(th: float) -> np.ndarray:
+        return np.hstack([np.eye(3), th * np.eye(3)])
+
+    b = x[:3].copy()
 
     def lp_input(a_i: np.ndarray, q: np.ndarray, bias: np.ndarray) -> np.ndarray:
         R = quat.to_matrix(q)
@@ -686,14 +736,18 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     g_ref = c.gravity_mps2
     y = x0.copy()
     snap = (s1.copy(), s2.copy(), y.copy())
-    snap_bias = (b.copy(), P.copy())
+    snap_bias = (x.copy(), P.copy())
     settle_time = math.inf if aligned else 0.0
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
                                  np.zeros(n, bool), np.zeros(n, bool))
     for k in range(n):
         dt = t[k] - t[k - 1] if k > 0 else (t[1] - t[0] if n > 1 else 0.0)
+        th = th_all[k]
         if fixed_bias is not None:
             b = fixed_bias[k].copy()
+        else:
+            b = x[:3] + x[3:] * th
+        Pb = h6(th) @ P @ h6(th).T
         al = dt / (c.rest_tau_s + dt) if c.rest_tau_s > 0 else 1.0
         als = dt / (c.rest_short_tau_s + dt) if c.rest_short_tau_s > 0 else 1.0
         ald = dt / (c.disturbance_tau_s + dt) if c.disturbance_tau_s > 0 else 1.0
@@ -710,7 +764,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             g_ref = float(np.linalg.norm(ra))
         if steady and estimate:
             d = rg - b
-            steady = d @ np.linalg.solve(P + c.rest_gate_var * np.eye(3), d) < c.rest_gate2
+            steady = d @ np.linalg.solve(Pb + c.rest_gate_var * np.eye(3), d) < c.rest_gate2
         rest_time = rest_time + dt if steady else 0.0
         at_rest = rest_time >= c.rest_min_s
         out.rest[k] = at_rest
@@ -721,7 +775,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         out.turning[k] = off_g
         if off_g and dist_time == 0.0:
             snap = (s1.copy(), s2.copy(), y.copy())
-            snap_bias = (b.copy(), P.copy())
+            snap_bias = (x.copy(), P.copy())
         window = (c.disturbance_min_s, c.disturbance_min_s + c.disturbance_max_s)
         was = window[0] <= dist_time <= window[1]
         calm_time = 0.0 if off_g else calm_time + dt
@@ -731,7 +785,8 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         if disturbed and not was:
             s1, s2, y = snap[0].copy(), snap[1].copy(), snap[2].copy()
             if estimate:
-                b, P = snap_bias[0].copy(), snap_bias[1].copy()
+                x, P = snap_bias[0].copy(), snap_bias[1].copy()
+                b = x[:3] + x[3:] * th
         settle_time = 0.0 if was and not disturbed else settle_time + dt
         q_g = quat.normalize(quat.multiply(q_g, quat.from_rotvec((gyr[k] - b) * dt)))
         corr = None
@@ -756,9 +811,8 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                     q_c = quat.normalize(quat.multiply(
                         np.array([half, corr[0] / 2, corr[1] / 2, 0.0]), q_c))
         if estimate and dt > 0:
-            grow = np.diag(P) < c.bias_p0
-            extra = 0.0 if p_extra is None else p_extra[k]
-            P = P + np.diag(np.where(grow, c.bias_v_per_s * dt + extra, 0.0))
+            grow = np.concatenate([np.diag(P)[:3] < c.bias_p0, np.zeros(3, bool)])
+            P = P + np.diag(np.where(grow, c.bias_v_per_s * dt, 0.0))
             update: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (H, W, e)
             if at_rest:
                 update = np.eye(3), np.maximum(rv, 1e-16) * c.rest_corr_s / dt, rg - b
@@ -769,14 +823,17 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                           np.clip(em, -c.bias_clip_rad_s, c.bias_clip_rad_s))
             if update is not None:
                 H, W, e = update
+                H = H @ h6(th)
                 K = P @ H.T @ np.linalg.inv(H @ P @ H.T + np.diag(W))
-                b = b + K @ e
+                x = x + K @ e
                 P = P - K @ H @ P
                 P = 0.5 * (P + P.T)
+                b = x[:3] + x[3:] * th
         out.q[k] = quat.multiply(q_c, q_g)
         pending = estimate and 0.0 < dist_time < c.disturbance_min_s
-        out.bias[k] = snap_bias[0] if pending else b
-        out.bias_sigma[k] = np.diag(snap_bias[1] if pending else P)
+        xs, ps = snap_bias if pending else (x, P)
+        out.bias[k] = xs[:3] + xs[3:] * th if estimate else b
+        out.bias_sigma[k] = np.diag(h6(th) @ ps @ h6(th).T) if estimate else np.diag(P)[:3]
     out.bias_sigma = np.sqrt(np.maximum(out.bias_sigma, 0.0))
     return out
 
@@ -795,11 +852,11 @@ def _butter(tau: float, t: np.ndarray) -> tuple[float, float, float, float, floa
     return (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
 
 
-def temperature_variance(temp: np.ndarray | None, t: np.ndarray,
-                         settings: QuaternionFilterSettings = DEFAULT_QUATERNION) -> np.ndarray:
-    """The bias variance each sample adds for the temperature change since the last one
-    ((rad/s)², N): tempco²·|ΔT|·1 °C on the causally low-passed temperature; zeros without a
-    temperature."""
+def temperature_offset(temp: np.ndarray | None, t: np.ndarray,
+                       settings: QuaternionFilterSettings = DEFAULT_QUATERNION) -> np.ndarray:
+    """θ, the factor of the bias's temperature coefficients (°C, N): the causally low-passed
+    temperature less its value at the start; zeros without a (finite) temperature or with
+    the coefficients left out."""
     n = len(t)
     if temp is None or settings.bias_tempco_dps_per_c <= 0 or n < 2 \
             or not np.all(np.isfinite(temp)):
@@ -810,29 +867,29 @@ def temperature_variance(temp: np.ndarray | None, t: np.ndarray,
     al = dt / (settings.temperature_tau_s + dt)
     temp = np.asarray(temp, float)
     lp, _ = signal.lfilter([al], [1.0, al - 1.0], temp, zi=[(1.0 - al) * temp[0]])
-    dtemp = np.abs(np.diff(lp, prepend=lp[0]))
-    return math.radians(settings.bias_tempco_dps_per_c) ** 2 * dtemp
+    return lp - temp[0]
 
 
 @njit(cache=True, nogil=True)
-def temperature_variance_chunk(temp, temp_al, tempco2, tstate, out):
-    """:func:`temperature_variance` sample by sample, for a stream fed in chunks: ``out`` (N) ←
-    tempco2·|ΔT| on the temperature's low-pass (coefficient ``temp_al``), whose state
-    ``tstate`` ([low-pass, started]: zeros at the start) carries over between calls; a
-    non-finite temperature adds nothing and leaves the low-pass as it was."""
+def temperature_offset_chunk(temp, temp_al, use, tstate, out):
+    """:func:`temperature_offset` sample by sample, for a stream fed in chunks: ``out`` (N) ←
+    θ on the temperature's low-pass (coefficient ``temp_al``), whose state ``tstate``
+    ([low-pass, started, start]: zeros at the start) carries over between calls; a non-finite
+    temperature leaves the low-pass as it was. ``use`` False: zeros."""
     t_lp = tstate[0]
     t_on = tstate[1] > 0.0
+    t0 = tstate[2]
     for k in range(temp.shape[0]):
-        out[k] = 0.0
-        if tempco2 > 0.0 and math.isfinite(temp[k]):
+        if use and math.isfinite(temp[k]):
             if not t_on:
                 t_lp = temp[k]
+                t0 = temp[k]
                 t_on = True
-            lp = temp_al * temp[k] + (1.0 - temp_al) * t_lp
-            out[k] = tempco2 * abs(lp - t_lp)
-            t_lp = lp
+            t_lp = temp_al * temp[k] + (1.0 - temp_al) * t_lp
+        out[k] = t_lp - t0 if t_on else 0.0
     tstate[0] = t_lp
     tstate[1] = 1.0 if t_on else 0.0
+    tstate[2] = t0
 
 
 def start_accel(accel: np.ndarray, t: np.ndarray, seconds: float = 0.5) -> np.ndarray:
@@ -859,7 +916,8 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     (rad/s): the initial bias and its 1σ (default: zero and the settings' prior σ, a start
     in motion: the motion updates then wait turn_settle_s); ``bias``
     (N×3): a known bias trajectory to use instead of estimating it; ``temp`` (N, °C): the
-    sensor's temperature, whose changes open the bias estimate (:func:`temperature_variance`)."""
+    sensor's temperature, the factor of the bias's temperature coefficients
+    (:func:`temperature_offset`)."""
     n = len(t)
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
                                  np.zeros(n, np.bool_), np.zeros(n, np.bool_))
@@ -873,7 +931,7 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     _init_state(gyro[0], start_accel(accel, t), coef, np.asarray(q0, float),
                 np.zeros(3) if b0 is None else np.asarray(b0, float),
                 initial_variance(settings, b0_sigma), b0_sigma is not None, state)
-    _run(gyro, accel, t, temperature_variance(temp, t, settings),
+    _run(gyro, accel, t, temperature_offset(temp, t, settings),
          np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
          bias is not None, coef, t[1] - t[0] if n > 1 else 0.0, state,
          out.q, out.bias, out.bias_sigma, out.rest, out.turning)
