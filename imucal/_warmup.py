@@ -46,6 +46,7 @@ def compile_kernels(n: int = 3000) -> list[str]:
     from imucal.algo.attitude import (
         compensation,
         complementary,
+        drift_smoother,
         gyro_integration,
         offline_bias,
         preflight,
@@ -91,6 +92,7 @@ def compile_kernels(n: int = 3000) -> list[str]:
     ulog.message_walk_end(np.zeros(64, np.uint8), 16)
     modules = (allan, clipped_stats, integration, compensation, complementary,
                gyro_integration, offline_bias, preflight, quaternion_filter, smoother,
+               drift_smoother,
                csv_format, serial_protocol, ulog)
     return sorted(f"{m.__name__}.{k}" for m in modules for k, v in vars(m).items()
                   if _compiled(v))

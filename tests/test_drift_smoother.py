@@ -7,8 +7,25 @@ import math
 import numpy as np
 
 from imucal.algo import quaternion as quat
-from imucal.algo.attitude.drift_smoother import drift_bias, rts
+from imucal.algo.attitude.drift_smoother import (
+    drift_bias,
+    drift_sums,
+    drift_sums_reference,
+    rts,
+)
 from imucal.algo.attitude.gyro_integration import strapdown
+
+
+def test_drift_sums_compiled_equals_reference():
+    """The compiled step sums of R·dt·weight equal the numpy version (irregular steps)."""
+    rng = np.random.default_rng(5)
+    n = 1000
+    q = rng.normal(size=(n, 4))
+    dt = rng.uniform(0.004, 0.006, n)
+    weights = rng.normal(size=(n, 5))
+    nodes = np.unique(np.concatenate([[0, n - 1], rng.integers(1, n - 1, 30)]))
+    assert np.allclose(drift_sums(q, dt, weights, nodes),
+                       drift_sums_reference(q, dt, weights, nodes), atol=1e-12)
 
 
 def test_rts_equals_batch_least_squares():

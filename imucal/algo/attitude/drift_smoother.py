@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imucal._numba import njit
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
 from imucal.algo.attitude.gyro_integration import strapdown
@@ -95,6 +96,63 @@ DEFAULT_DRIFT = DriftSmootherSettings()
 
 def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+@njit(cache=True, nogil=True)
+def _drift_sums(q, dt, weights, nodes, out):
+    """``out`` ((J−1)×W×3×3) ← for each step between nodes (``nodes``, J sample indices,
+    increasing) and each weight column w: Σ R(q_k)·dt_k·weights[k, w] over the step's samples
+    (R the rotation matrix of q, normalised; :func:`drift_sums_reference` is the plain
+    version)."""
+    n_w = weights.shape[1]
+    for j in range(nodes.shape[0] - 1):
+        for w in range(n_w):
+            for a in range(3):
+                for b in range(3):
+                    out[j, w, a, b] = 0.0
+        for k in range(nodes[j], nodes[j + 1]):
+            qw, qx, qy, qz = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
+            nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+            r00 = 1 - 2 * (qy * qy + qz * qz)
+            r01 = 2 * (qx * qy - qw * qz)
+            r02 = 2 * (qx * qz + qw * qy)
+            r10 = 2 * (qx * qy + qw * qz)
+            r11 = 1 - 2 * (qx * qx + qz * qz)
+            r12 = 2 * (qy * qz - qw * qx)
+            r20 = 2 * (qx * qz - qw * qy)
+            r21 = 2 * (qy * qz + qw * qx)
+            r22 = 1 - 2 * (qx * qx + qy * qy)
+            for w in range(n_w):
+                f = dt[k] * weights[k, w]
+                out[j, w, 0, 0] += r00 * f
+                out[j, w, 0, 1] += r01 * f
+                out[j, w, 0, 2] += r02 * f
+                out[j, w, 1, 0] += r10 * f
+                out[j, w, 1, 1] += r11 * f
+                out[j, w, 1, 2] += r12 * f
+                out[j, w, 2, 0] += r20 * f
+                out[j, w, 2, 1] += r21 * f
+                out[j, w, 2, 2] += r22 * f
+
+
+def drift_sums(q: np.ndarray, dt: np.ndarray, weights: np.ndarray, nodes: np.ndarray
+               ) -> np.ndarray:
+    """Σ R(q_k)·dt_k·weights[k, w] over each step between nodes ((J−1)×W×3×3), compiled."""
+    out = np.empty((len(nodes) - 1, weights.shape[1], 3, 3))
+    _drift_sums(np.ascontiguousarray(q, float), np.ascontiguousarray(dt, float),
+                np.ascontiguousarray(weights, float), np.ascontiguousarray(nodes, np.int64), out)
+    return out
+
+
+def drift_sums_reference(q: np.ndarray, dt: np.ndarray, weights: np.ndarray,
+                         nodes: np.ndarray) -> np.ndarray:
+    """The plain version of :func:`drift_sums` (numpy: rotation matrices, reduceat)."""
+    r = quat.to_matrix(q) * dt[:, None, None]
+    x = r[:, None] * weights[:, :, None, None]
+    out = np.add.reduceat(x, nodes[:-1], axis=0)
+    out[-1] = x[nodes[-2]:nodes[-1]].sum(axis=0)
+    return out
 
 
 def rts(F: np.ndarray, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray,
@@ -202,12 +260,6 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     tn = t[nodes]
     dt = np.diff(t, append=t[-1])  # sample k's reading turns the step k → k+1
 
-    def step_sums(x: np.ndarray) -> np.ndarray:
-        """Σ of x (N×…) over each step between nodes ((J−1)×…)."""
-        out = np.add.reduceat(x, nodes[:-1], axis=0)
-        out[-1] = x[nodes[-2]:nodes[-1]].sum(axis=0)
-        return out
-
     # rest measurements: the samples at rest nearer to a node than to its neighbours
     mid = (nodes[:-1] + nodes[1:] + 1) // 2
     lo, hi = np.concatenate([[0], mid]), np.concatenate([mid, [n]])
@@ -232,18 +284,19 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         h_theta = -ph @ _skew(v0)  # y = ph·(θ × v0) = −ph·[v0]×·θ
         y_acc = u[nodes] @ ph.T
         # θ between nodes: ∫R_i dt·c, ∫R_i·ΔT dt·k, ∫R_i[:, i]·ω_j dt·S_ij
-        Rdt = quat.to_matrix(q_i) * dt[:, None, None]
-        mc = step_sums(Rdt)
+        cols = [np.ones(n)] + ([d_temp] if i_k is not None else []) \
+            + ([w_b[:, 0], w_b[:, 1], w_b[:, 2]] if i_s is not None else [])
+        sums = drift_sums(q_i, dt, np.stack(cols, axis=1), nodes)
+        mc = sums[:, 0]
         F = np.tile(np.eye(ns), (J - 1, 1, 1))
         F[:, 0:3, 3:6] = mc
         if i_k is not None:
-            F[:, 0:3, i_k:i_k + 3] = step_sums(Rdt * d_temp[:, None, None])
+            F[:, 0:3, i_k:i_k + 3] = sums[:, 1]
         if i_s is not None:
+            w0 = 2 if i_k is not None else 1
             for col in range(3):
-                m_col = step_sums(Rdt * w_b[:, col, None, None])
                 for row in range(3):
-                    F[:, 0:3, i_s + 3 * row + col] = m_col[:, :, row]
-        del Rdt
+                    F[:, 0:3, i_s + 3 * row + col] = sums[:, w0 + col, :, row]
         # the random walk of c over a step, and what it adds to θ (its integral)
         qh = rw * np.diff(tn)
         Q = np.zeros((J - 1, ns, ns))
