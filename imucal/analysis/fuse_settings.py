@@ -217,6 +217,16 @@ def fuse_settings(method: str, **parameters: Any) -> FuseSettings:
 
 
 
+def inapplicable_parameters(method: str, given: set[str] | dict[str, Any]) -> list[str]:
+    """Of the settings fields ``given`` (e.g. the options a user typed: ``tau_s``), those
+    ``method``'s settings do not have, in the order given: :func:`fuse_settings` would ignore
+    them, and a user who typed one expects it to act."""
+    if method not in METHOD_DEFAULTS:
+        raise ImucalError(f"--method must be one of {', '.join(METHODS)}")
+    names = {f.name for f in fields(METHOD_DEFAULTS[method])} - {"offline"}
+    return [g for g in given if g not in names]
+
+
 SWEEP_PARAMETERS: dict[str, tuple[str, str]] = {
     "complementary": ("gain", "gain"),
     "compensation": ("time_constant_s", "time_constant"),

@@ -11,7 +11,15 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from imucal.analysis.fuse_settings import DEFAULT_FUSE, Form, FuseMethod, Kinematics, SweepMethod
+from imucal.analysis.fuse_settings import (
+    DEFAULT_FUSE,
+    CompensationFuse,
+    Form,
+    FuseMethod,
+    Kinematics,
+    QuaternionFuse,
+    SweepMethod,
+)
 from imucal.commands.common import (
     ACCEL_RANGE,
     ACCEL_UNIT,
@@ -33,6 +41,7 @@ from imucal.commands.common import (
     warn,
     with_load_warnings,
 )
+from imucal.errors import ImucalError
 
 Method = Annotated[FuseMethod, typer.Option(
     help="gyro (rate integration only: drifts), accel (tilt only), complementary (the "
@@ -46,23 +55,48 @@ Reference = Annotated[Path | None, typer.Option(
     "carry their own.", show_default=False)]
 
 
+DEFAULT_ORDER: int = CompensationFuse.order
+DEFAULT_TAU_S: float = QuaternionFuse.tau_s
+"""The defaults --order and --tau stand for, in fuse --json's "parameters"."""
+_SETTINGS_OF_OPTION = {"gain": "gain", "order": "order", "time_constant": "time_constant_s",
+                      "form": "form", "tau": "tau_s", "kinematics": "kinematics"}
+"""fuse's method options → the settings field each sets."""
+
+
+def _refuse_inapplicable(method: str, **options) -> None:
+    """An option of another method (one given: not None) is an error, not silently ignored
+    (``fuse --method vqf --gain 0.9`` would otherwise report VQF's attitude as if K = 0.9 had
+    been used)."""
+    from imucal.analysis.fuse_settings import inapplicable_parameters
+
+    given = {_SETTINGS_OF_OPTION[n]: n for n, v in options.items() if v is not None}
+    for field_name in inapplicable_parameters(method, set(given)):
+        flag = "--" + given[field_name].replace("_", "-")
+        raise ImucalError(f"{flag} does not apply to --method {method}; drop {flag} (`imucal "
+                          "fuse --help` says which method each option is for)")
+
+
 def fuse_cmd(
     session: InputPath,
     method: Method = FuseMethod(DEFAULT_FUSE.method),
     gain: Annotated[float | None, typer.Option(
         help="complementary: K in angle = K·(angle + ω·dt) + (1 − K)·angle_acc (default 0.95).",
         show_default=False)] = None,
-    order: Annotated[int, typer.Option(help="compensation: order of F(p), 1 or 3.")] = 3,
+    order: Annotated[int | None, typer.Option(help="compensation: order of F(p), 1 or 3 "
+                                              "(default 3).", show_default=False)] = None,
     time_constant: Annotated[float | None, typer.Option(
         help="compensation: T of F(p), s (default 5). complementary: T instead of --gain, "
         "K = T/(T + dt) at the recording's rate (the thesis' K = 0.95 at 20 ms is T ≈ 0.38 s).",
         show_default=False)] = None,
-    form: Annotated[Form, typer.Option(help="compensation: vector (valid at any attitude) or "
-                                      "euler (the thesis' roll/pitch form).")] = Form.VECTOR,
-    tau: Annotated[float, typer.Option(help="quaternion, smoother: accelerometer low-pass time "
-                                       "constant, s.")] = 3.0,
-    kinematics: Annotated[Kinematics, typer.Option(help="gyro: quaternion or euler (the thesis' "
-                                            "Euler-angle equations).")] = Kinematics.QUATERNION,
+    form: Annotated[Form | None, typer.Option(
+        help="compensation: vector (valid at any attitude; the default) or euler (the thesis' "
+        "roll/pitch form).", show_default=False)] = None,
+    tau: Annotated[float | None, typer.Option(help="quaternion, smoother: accelerometer "
+                                              "low-pass time constant, s (default 3).",
+                                              show_default=False)] = None,
+    kinematics: Annotated[Kinematics | None, typer.Option(
+        help="gyro: quaternion (the default) or euler (the thesis' Euler-angle equations).",
+        show_default=False)] = None,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Attitude CSV: t, "
                                                 "roll_deg, pitch_deg, yaw_deg, qw, qx, qy, qz.",
                                                 show_default=False)] = None,
@@ -89,9 +123,11 @@ def fuse_cmd(
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"-o": output}, [session, reference, calibration])
-    options = {"time_constant_s": time_constant} if time_constant is not None else {}
-    settings = fuse_settings(method.value, gain=gain, order=order, form=form.value, tau_s=tau,
-                             kinematics=kinematics.value, **options)
+    _refuse_inapplicable(method.value, gain=gain, order=order, time_constant=time_constant,
+                         form=form, tau=tau, kinematics=kinematics)
+    settings = fuse_settings(method.value, gain=gain, order=order, time_constant_s=time_constant,
+                             form=None if form is None else form.value, tau_s=tau,
+                             kinematics=None if kinematics is None else kinematics.value)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
     result = fuse(data, settings)
@@ -107,11 +143,15 @@ def fuse_cmd(
         "samples": data.n,
         "duration_s": data.duration_s,
         "rate_hz": data.rate_hz,
-        "parameters": {"gain": gain if gain is not None else DEFAULT_FUSE.gain, "order": order,
+        "parameters": {"gain": gain if gain is not None else
+                       (DEFAULT_FUSE.gain if time_constant is None else None),
+                       "order": order if order is not None else DEFAULT_ORDER,
                        "time_constant": time_constant,
                        "effective_gain": settings.gain_at(data.rate_hz)
                        if isinstance(settings, ComplementaryFuse) else None,
-                       "form": form.value, "tau": tau, "kinematics": kinematics.value},
+                       "form": (form or Form.VECTOR).value,
+                       "tau": tau if tau is not None else DEFAULT_TAU_S,
+                       "kinematics": (kinematics or Kinematics.QUATERNION).value},
         "inclination_rmse_deg": rmse,
         "final_attitude_deg": {"roll": roll, "pitch": pitch, "yaw": yaw},
         "gyro_bias_estimate": None if result.bias is None else
@@ -194,14 +234,20 @@ def sweep_cmd(
     accelerometer is held out in quasi-static intervals and the estimate there is compared
     with the accelerometer's tilt."""
     from imucal.analysis.fuse import parse_range, sweep
-    from imucal.analysis.fuse_settings import CompensationFuse
 
     name = method.value
+    grids = {"complementary": ("--gains", gains), "compensation": ("--time-constants",
+             time_constants), "quaternion": ("--taus", taus)}
+    for other, (flag, given) in grids.items():
+        if other != name and given is not None:
+            raise ImucalError(f"{flag} is the {other} grid; --method {name} sweeps "
+                              f"{grids[name][0]} (drop {flag}, or give --method {other})")
+    if order != 3 and name != "compensation":
+        raise ImucalError(f"--order is for --method compensation; drop it for --method {name}")
 
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
-    text = {"complementary": gains, "compensation": time_constants, "quaternion": taus}.get(
-        name, gains)
+    text = grids[name][1]
     values = None if text is None else parse_range(text)
     q_true = load_reference(data, reference)
     res = sweep(data, name, values, q_true,
@@ -236,12 +282,19 @@ def sweep_cmd(
         row.append(f"{res.scores[i]:.3f}{mark}")
         t.add_row(*row)
     console.print(t)
+    edge = len(res.values) > 1 and res.best in (res.values[0], res.values[-1])
     if name == "complementary":
-        console.print(f"best: K = {res.best:.6g} (T = {res.best_time_constant_s:.4g} s at "
-                      f"{data.rate_hz:g} Hz), {res.best_score:.3f}°; use --time-constant "
-                      f"{res.best_time_constant_s:.3g} to keep it at another rate")
+        tc = res.best_time_constant_s
+        keep = (f"use --time-constant {tc:.3g} to keep it at another rate"
+                if math.isfinite(tc) and tc > 0 else f"fuse with --gain {res.best:g}")
+        console.print(f"best: K = {res.best:.6g} (T = {tc:.4g} s at {data.rate_hz:g} Hz), "
+                      f"{res.best_score:.3f}°; {keep}")
     else:
         console.print(f"best: {res.parameter} = {res.best:.4g} s, {res.best_score:.3f}°")
+    if edge:
+        warn(f"the best value is the grid's {'first' if res.best == res.values[0] else 'last'} "
+             f"({res.best:g}): the optimum may lie beyond it; widen the grid "
+             f"({grids[name][0]})")
 
 
 def register(app) -> None:
