@@ -69,7 +69,7 @@ def compile_kernels(n: int = 3000) -> list[str]:
     smoother.smooth(gyro, accel, t, rate, with_sigma=True, temp=temp)
     offline_bias.rest_mask(gyro, accel, rate)
     preflight.preflight_loop(gyro, accel, t, q0)
-    quaternion_filter.temperature_variance_chunk(temp, 0.1, 1e-6, np.zeros(2), np.empty(n))
+    quaternion_filter.temperature_offset_chunk(temp, 0.1, True, np.zeros(3), np.empty(n))
     # calibration: the moves' integration, the still intervals' clipped means
     starts = np.array([0, n // 3], np.int64)
     integration.integrate_segments(gyro, t, starts, starts + n // 6)

@@ -291,7 +291,10 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
         x = data.accel if name == "accel" else data.gyro
         t_w, est, temp_w = _series(data, x, clip)
         if len(est) == 0:
-            raise ImucalError("no gap-free stretch holds a whole window; lower --window")
+            longest = max((sl.stop - sl.start for sl in data.segments()), default=0)
+            raise ImucalError(f"no gap-free stretch holds a whole window of {clip.window:,} "
+                              f"samples: the longest holds {longest:,}; give --window "
+                              f"{max(2, longest):,} or less")
         hours = t_w / 3600.0
         trend, _ = _linfit(hours, est) if len(est) > 2 else (np.zeros(3), None)
         tslope = tr2 = None

@@ -9,6 +9,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from imucal import mpu6050
 from imucal._numba import plain_below
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.compensation import compensation, compensation_euler
@@ -229,6 +230,12 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
     result = _fuse(data, s, PLAIN_ROWS)
     if (w := gap_warning(data)) is not None:
         result.warnings.append(w)
+    if data.rate_hz < mpu6050.MIN_RATE_HZ:
+        result.warnings.append(
+            f"the samples come at {data.rate_hz:.3g} Hz, below the slowest an MPU-6050 runs "
+            f"({mpu6050.MIN_RATE_HZ:.1f} Hz): a source logged this slowly (a flight log's "
+            "decimated topic) misses most of the motion, so the attitude is a rough sketch; "
+            "pick the log's full-rate IMU source (`imucal info` lists them)")
     return result
 
 

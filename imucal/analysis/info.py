@@ -47,7 +47,8 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                         nominal_rate_hz=session.config.rate_hz, dropped=session.dropped,
                         lost_before=session.lost_before, lost_after=session.lost_after,
                         gap_count=0,
-                        gaps=[], source=session.config.source, temperature_c=None,
+                        gaps=[], gaps_truncated=False, source=session.config.source,
+                        temperature_c=None,
                         saturated_samples=0)
             return info
         return describe_session(path, from_session(session), session)
@@ -89,6 +90,11 @@ def _session_info(path: Path, session: Session) -> dict:
     }
 
 
+LISTED_GAPS = 100
+"""``gaps`` lists the first this many gaps (``gap_count`` counts them all, ``gaps_truncated``
+says whether the list stops short)."""
+
+
 def _add_data(info: dict, data: ImuData) -> None:
     info.update(
         samples=data.n,
@@ -100,7 +106,8 @@ def _add_data(info: dict, data: ImuData) -> None:
         lost_after=data.lost_after,
         gap_count=int(len(data.gaps)),
         gaps=[{"index": int(i), "t": float(data.t[i]), "missing": int(m)}
-              for i, m in data.gaps[:100]],
+              for i, m in data.gaps[:LISTED_GAPS]],
+        gaps_truncated=len(data.gaps) > LISTED_GAPS,
         source=data.source,
         temperature_c=None if data.temp is None else
         {"min": float(np.min(data.temp)), "max": float(np.max(data.temp)),

@@ -28,7 +28,6 @@ from imucal.commands.common import (
     GYRO_UNIT,
     AccelRange,
     AccelUnit,
-    CalibrationPath,
     GyroRange,
     GyroUnit,
     ImuInstance,
@@ -99,7 +98,10 @@ def calibrate_cmd(
     export: Annotated[CalibrationExport | None, typer.Option(
         help="Also print the calibration for another tool: i2cdevlib (MPU-6050 offset "
         "registers and the setXAccelOffset(…) lines for an Arduino sketch).")] = None,
-    calibration: CalibrationPath = None,
+    calibration: Annotated[Path | None, typer.Option(
+        "--calibration", help="--method preflight: the calibration whose gyro bias the "
+        "pre-flight estimate replaces (the rest of it is kept and applied first).",
+        show_default=False)] = None,
     json_out: JsonFlag = False,
     accel_unit: AccelUnit = ACCEL_UNIT,
     gyro_unit: GyroUnit = GYRO_UNIT,

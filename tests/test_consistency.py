@@ -1,0 +1,48 @@
+"""Small consistency points a tester found (F15, F17): what the help says is what the option
+does, a refusal names the value that works, a list that stops short says so, a source too slow
+for the method is warned."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from conftest import SHARED_DATA, run_cli
+
+LOGS = SHARED_DATA / "flight_logs"
+TAGGED = LOGS / "sample_logging_tagged_and_default_params.ulg"
+SMALL = LOGS / "sample_log_small.ulg"
+needs_logs = pytest.mark.skipif(not LOGS.exists(), reason="shared flight logs not present")
+
+
+@needs_logs
+def test_info_says_when_its_gap_list_stops_short():
+    info = json.loads(run_cli("info", TAGGED, "--json").stdout)
+    assert info["gap_count"] > 100 and len(info["gaps"]) == 100 and info["gaps_truncated"]
+    info = json.loads(run_cli("info", SMALL, "--json").stdout)
+    assert info["gaps_truncated"] is False and len(info["gaps"]) == info["gap_count"]
+
+
+@needs_logs
+def test_drift_names_the_window_that_fits():
+    proc = run_cli("drift", TAGGED, check=False)
+    assert proc.returncode == 2
+    line = proc.stderr.strip().splitlines()[-1]
+    assert "the longest holds" in line and "give --window" in line
+    fits = line.split("give --window ")[1].split()[0].replace(",", "")
+    assert run_cli("drift", TAGGED, "--window", fits, "--json").returncode == 0
+    assert run_cli("drift", TAGGED, "--window", str(int(fits) + 1), check=False).returncode == 2
+
+
+def test_calibrate_help_says_what_calibration_is_for():
+    out = " ".join(run_cli("calibrate", "--help").stdout.split())
+    assert "--method preflight: the calibration whose gyro bias" in out.replace("│ ", "")
+
+
+@needs_logs
+def test_fuse_warns_of_a_source_slower_than_the_chip_runs():
+    out = json.loads(run_cli("fuse", SMALL, "--topic", "sensor_accel", "--imu", "1",
+                             "--json").stdout)
+    assert out["rate_hz"] < 3.9 and any("below the slowest" in w for w in out["warnings"])
+    out = json.loads(run_cli("fuse", SMALL, "--json").stdout)
+    assert not any("below the slowest" in w for w in out["warnings"])
