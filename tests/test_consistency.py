@@ -46,3 +46,24 @@ def test_fuse_warns_of_a_source_slower_than_the_chip_runs():
     assert out["rate_hz"] < 3.9 and any("below the slowest" in w for w in out["warnings"])
     out = json.loads(run_cli("fuse", SMALL, "--json").stdout)
     assert not any("below the slowest" in w for w in out["warnings"])
+
+
+@needs_logs
+def test_import_warns_of_temperatures_the_encoding_cannot_hold(tmp_path):
+    import dataclasses
+
+    import numpy as np
+
+    from imucal.logs import read_log
+    from imucal.logs.import_session import import_log
+    from imucal.session.reader import read_session
+
+    data = read_log(SMALL)
+    assert data.temp is not None
+    hot = dataclasses.replace(data, temp=np.full(data.n, 150.0))
+    res = import_log(hot, tmp_path / "hot.mcap")
+    assert any("temperatures outside" in w and "132.9" in w for w in res.warnings)
+    assert "temperatures outside" in read_session(tmp_path / "hot.mcap").metadata[
+        "imucal.import"]["warnings"]
+    res = import_log(data, tmp_path / "ok.mcap")
+    assert res.warnings == []

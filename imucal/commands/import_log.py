@@ -16,6 +16,7 @@ from imucal.commands.common import (
     console,
     load_input,
     print_json,
+    warn,
 )
 from imucal.errors import ImucalError
 from imucal.session.compression import Compression
@@ -69,7 +70,9 @@ def import_cmd(
            "accel_range_g": res.accel_range_g, "gyro_range_dps": res.gyro_range_dps,
            "max_error_accel_mps2": res.max_error_accel_mps2,
            "max_error_gyro_rads": res.max_error_gyro_rads, "ros_imu": ros_imu,
-           "metadata": res.metadata}
+           "metadata": res.metadata, "warnings": res.warnings}
+    for w in res.warnings:
+        warn(f"{log.name}: {w}")
     if json_out:
         print_json(obj)
         return

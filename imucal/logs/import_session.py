@@ -11,7 +11,7 @@ PX4/ArduPilot, the Unix epoch for ROS bags).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,8 @@ class ImportResult:
     max_error_gyro_rads: float
     source: str
     metadata: dict[str, str]
+    warnings: list[str] = field(default_factory=list)
+    """What the MPU-6050's int16 encoding could not hold (values clamped to its limits)."""
 
 
 def finest_range(peak: float, ranges: tuple[int, ...], scale) -> int:
@@ -73,8 +75,22 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = 
     raw = np.zeros((data.n, 7), np.int16)
     raw[:, 0:3] = np.clip(np.rint(data.accel / sa), -32768, 32767)
     raw[:, 4:7] = np.clip(np.rint(data.gyro / sg), -32768, 32767)
+    clamped: list[str] = []
+    for what, values, scale, unit in (("accelerometer", data.accel, sa, "m/s²"),
+                                      ("gyro", data.gyro, sg, "rad/s")):
+        over = int((np.abs(values) > 32767 * scale).any(axis=1).sum())
+        if over:
+            clamped.append(f"{over:,} {what} samples beyond ±{32767 * scale:.4g} {unit} (the "
+                           "widest range) were clamped to it")
     if data.temp is not None:
-        raw[:, 3] = np.clip(np.rint((data.temp - 36.53) * 340.0), -32768, 32767)
+        counts = np.rint((data.temp - mpu6050.TEMP_OFFSET_C) * mpu6050.TEMP_SENSITIVITY)
+        over = int(((counts > 32767) | (counts < -32768)).sum())
+        if over:
+            lo = -32768 / mpu6050.TEMP_SENSITIVITY + mpu6050.TEMP_OFFSET_C
+            hi = 32767 / mpu6050.TEMP_SENSITIVITY + mpu6050.TEMP_OFFSET_C
+            clamped.append(f"{over:,} temperatures outside {lo:.1f} … {hi:.1f} °C (what the "
+                           "chip's TEMP_OUT register holds) were clamped to it")
+        raw[:, 3] = np.clip(counts, -32768, 32767)
     err_a = float(np.abs(raw[:, 0:3] * sa - data.accel).max())
     err_g = float(np.abs(raw[:, 4:7] * sg - data.gyro).max())
     info = data.log_info
@@ -92,8 +108,8 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = 
                         f"{err_g:.3g} rad/s",
         "samples": str(data.n), "gaps": str(len(data.gaps)),
     })
-    if info["warnings"]:  # what was dropped as damage: in the session its samples are gaps
-        meta["warnings"] = "; ".join(info["warnings"])
+    if info["warnings"] or clamped:  # damage dropped (its samples are gaps), values clamped
+        meta["warnings"] = "; ".join([*info["warnings"], *clamped])
     board = meta.get("ver_hw") or meta.get("firmware") or ""
     config = SensorConfig(accel_range_g=ar, gyro_range_dps=gr, dlpf_cfg=-1, smplrt_div=-1,
                           rate_hz=round(float(data.rate_hz), 6), source=f"import:{info['format']}",
@@ -103,4 +119,4 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = 
     with SessionWriter(output, config, ros_imu=ros_imu, compression=compression) as w:
         w.add_metadata(IMPORT_METADATA, meta)
         w.write_samples(raw, counter, dev_us, log_ns)
-    return ImportResult(output, data.n, ar, gr, err_a, err_g, data.source, meta)
+    return ImportResult(output, data.n, ar, gr, err_a, err_g, data.source, meta, clamped)
