@@ -97,6 +97,9 @@ def report_cmd(
     info = describe_session(session, raw, decoded) if decoded is not None else None
     del decoded  # the session's raw arrays are not needed further: not kept through the
     # analysis (90 B per sample; issue 19 item 5)
+    from imucal._memory import release
+
+    release()  # and their heap pages
     content = analyse(raw, info=info, calibration=cal, attitude=att,
                       method=None if method is None else method.value,
                       q_true=q_true)

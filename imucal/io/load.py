@@ -7,6 +7,7 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from imucal._memory import release
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
 from imucal.io.imu_data import ImuData, from_session
@@ -76,6 +77,7 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
 
             session = replace(session, truth=None)
         data = from_session(session)
+        release()  # the reader's and the decoding's freed heap, before the analysis adds to it
         found = [str(w.message) for w in caught]
         for doubt in (dead_sensor_doubt(session), config_doubt(session)):
             if doubt is not None:
