@@ -191,3 +191,17 @@ def test_final_euler_equals_whole_arrays(n):
     got = r.final_euler_deg()
     assert all(np.float64(a).tobytes() == np.float64(b).tobytes()
                for a, b in zip(got, want, strict=True))
+
+
+@pytest.mark.parametrize("n,r", [(1, 1), (50, 3), (1000, 1), (5000, 37), (3000, 4000)])
+def test_dilate_equals_binary_dilation(n, r):
+    """drift_smoother.dilate: scipy's binary dilation by 2r + 1 ones, from a running count."""
+    from scipy.ndimage import binary_dilation
+
+    from imucal.algo.attitude.drift_smoother import dilate
+
+    rng = np.random.default_rng(n + r)
+    for density in (0.001, 0.02, 0.5):
+        mask = rng.random(n) < density
+        want = binary_dilation(mask, np.ones(2 * r + 1, bool))
+        assert np.array_equal(dilate(mask, r), want)

@@ -185,6 +185,18 @@ def rts(F: np.ndarray, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray,
     return xs, Ps
 
 
+def dilate(mask: np.ndarray, r: int) -> np.ndarray:
+    """Whether ``mask`` (N, bool) is set within ±``r`` samples: ``scipy.ndimage.binary_dilation(
+    mask, np.ones(2r + 1))``, by a running count (≈ 40 B per sample) instead of the dilation,
+    whose memory grows with r (+1.1 GB for a 2 min recording at 1 kHz with r = 6000; issue 19
+    item 5)."""
+    n = len(mask)
+    c = np.zeros(n + 1, np.int64)
+    np.cumsum(mask, out=c[1:])
+    k = np.arange(n)
+    return c[np.minimum(k + r + 1, n)] - c[np.maximum(k - r, 0)] > 0
+
+
 def _lowpass_i(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                bias: np.ndarray, tau_s: float, leave_out: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -242,10 +254,8 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     step = 3.0 * tau_s if s.step_s is None else s.step_s
     m = max(1, int(round(step * rate_hz)))
     if s.turn_margin_tau > 0 and leave_out.any():
-        from scipy.ndimage import binary_dilation
-
         r = max(1, int(round(s.turn_margin_tau * tau_s * rate_hz)))
-        clean = ~binary_dilation(leave_out, np.ones(2 * r + 1, bool))
+        clean = ~dilate(leave_out, r)
     else:
         clean = ~leave_out
     nodes = np.arange(0, n, m)
