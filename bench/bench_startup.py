@@ -1,6 +1,6 @@
 """Start-up benchmark (issue 19 item 3): wall time of short commands in fresh processes against a
 bare ``python -c 'import numpy'``, interleaved (best and median of R runs each), and the demo's
-first run (an empty numba cache) against its warm run (the same cache again).
+first run against its warm run (the same cache again), wall and CPU time.
 
 Targets: ``info`` ≤ 0.4 s, ``fuse`` / ``calibrate`` of a sample log ≤ 0.8 s warm, the demo's first
 run ≤ 1.3× its warm run. On a loaded machine the absolute times are indicative; the ratio to the
@@ -15,13 +15,24 @@ imucal/_warmup.py) and installed into a fresh folder — what the README's insta
 gives — and with an empty numba cache (``NUMBA_CACHE_DIR``), what an editable install, a wheel
 from another machine or another numba gets. Each line counts the kernels the first run compiled.
 
-Measured 2026-12-13 (2 cores, load average 11-13, so wall times are 4-5× an idle machine's;
-CPU seconds are the steadier figure): the wheel build 42.5 s wall with its warm-up (48 kernel
-signatures cached); installed wheel first 41.4 s wall / 9.8 s CPU, warm 41.9 / 10.0: 0.99×
-wall, 0.98× CPU, 0 kernels compiled. Without the installed cache first 65.9 / 18.3, warm
-45.8 / 10.3: 1.44× wall, 1.77× CPU, 18 kernels compiled (before issue 19's work on it: 27.1 s
-first vs 9.0 s warm, 3.01×; 27 s of numba compiling, now 16 s — the quaternion filter's ≈ 10 s
-the largest part).
+Measured 2026-12-13 on the shared 2-core machine at load average 9-13, so wall times are 3-5×
+an idle machine's; CPU seconds (user + system) are the steadier figure:
+  * the README's command itself in a fresh venv (``python3 -m venv .venv && .venv/bin/pip
+    install . && .venv/bin/imucal demo``, then the demo again): install 360 s wall (every
+    dependency from a local index, the build's environment and warm-up included); the demo's
+    first run 29.8 s wall / 9.1 s CPU, the second 27.3 / 8.4: 1.09× wall, 1.08× CPU, no kernel
+    compiled by either (47 cached signatures installed, 47 after both runs);
+  * this benchmark: installed wheel first 41.4 s wall / 9.8 s CPU, warm 41.9 / 10.0 (0.99×,
+    0.98×), 0 kernels compiled; without the installed cache first 65.9 / 18.3, warm 45.8 / 10.3
+    (1.44× wall, 1.77× CPU), 18 kernels compiled — 16-28 s of numba compiling by its compile
+    events (load-dependent), the quaternion filter's ≈ 70 % of it; before issue 19's work on
+    it 27.1 s first vs 9.0 s warm (3.01×), 27 s of compiling (Allan 7.3, CSV 2.8, clipped
+    means 1.1 of it, which short recordings now do without numba);
+  * the price: ``pip wheel`` 95-113 s with the warm-up against 25 s without
+    (IMUCAL_NO_WARMUP=1), interleaved, load 9-10 (a serial warm-up then: 20.3 s CPU). The
+    warm-up now compiles its two halves side by side (imucal/_warmup.py PARTS): 11.9 and 13.7 s
+    CPU (load 12; numba's start-up and the shared kernels twice), so on an idle 2-core machine
+    ≈ 14 s of wall time instead of ≈ 21 s; on a saturated one no faster.
 """
 
 from __future__ import annotations

@@ -18,6 +18,8 @@ whole kernel whatever branch the data take. Needs numpy, scipy and numba only.""
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 import time
 from typing import Any
@@ -37,9 +39,16 @@ def _motion(n: int, rate_hz: float) -> tuple[Any, Any, Any, Any]:
     return t, gyro, accel, temp
 
 
-def compile_kernels(n: int = 3000) -> list[str]:
-    """Call every kernel once (compiled: outside ``plain_below``) on ``n`` samples at 100 Hz;
-    the names of those compiled."""
+PARTS = ("filter", "others")
+"""Halves of the kernels by compile time (the quaternion filter and the smoother that runs it;
+everything else), compiled side by side in two processes on a machine with two cores or more.
+A kernel both halves call (the per-sample quaternion operations, the rest detector) gets the
+same signatures from both, so their cache entries are the same."""
+
+
+def compile_kernels(n: int = 3000, part: str | None = None) -> list[str]:
+    """Call every kernel once (compiled: outside ``plain_below``) on ``n`` samples at 100 Hz,
+    or those of one of :data:`PARTS`; the names of those compiled."""
     import numpy as np
 
     from imucal.algo import allan, clipped_stats, integration
@@ -53,23 +62,49 @@ def compile_kernels(n: int = 3000) -> list[str]:
         quaternion_filter,
         smoother,
     )
+    from imucal.device import serial_protocol
     from imucal.io import csv_format
+    from imucal.logs import ulog
 
     rate = 100.0
     t, gyro, accel, temp = _motion(n, rate)
     q0 = np.array([1.0, 0.0, 0.0, 0.0])
-    # attitude: every fuse method's kernels, the smoother's (quaternion filter, rest
-    # detection, strapdown, the per-sample quaternion kernels)
+    if part in (None, "filter"):
+        # the quaternion filter, whole and chunk by chunk (live), and the smoother's kernels
+        # (rest detection, strapdown, the per-sample quaternion kernels)
+        quaternion_filter.run_quaternion_filter(gyro, accel, t, q0, temp=temp)
+        quaternion_filter.temperature_offset_chunk(temp, 0.1, True, np.zeros(3), np.empty(n))
+        smoother.smooth(gyro, accel, t, rate, with_sigma=True, temp=temp)
+    if part in (None, "others"):
+        _others(n, rate, t, gyro, accel, q0)
+    modules = (allan, clipped_stats, integration, compensation, complementary,
+               gyro_integration, offline_bias, preflight, quaternion_filter, smoother,
+               drift_smoother, csv_format, serial_protocol, ulog)
+    return sorted(f"{m.__name__}.{k}" for m in modules for k, v in vars(m).items()
+                  if _compiled(v))
+
+
+def _others(n: int, rate: float, t: Any, gyro: Any, accel: Any, q0: Any) -> None:
+    """The kernels of the other fuse methods, calibration, drift, CSV export and devices."""
+    import numpy as np
+
+    from imucal.algo import allan, clipped_stats, integration
+    from imucal.algo.attitude import (
+        compensation,
+        complementary,
+        gyro_integration,
+        offline_bias,
+        preflight,
+    )
+    from imucal.io import csv_format
+
     complementary.complementary(gyro, accel, t, 0.95)
     complementary.complementary_masked(gyro, accel, t, np.full(n, 0.98))
     gyro_integration.strapdown(gyro, t, q0)
     gyro_integration.euler_kinematics(gyro, t, q0)
     compensation.compensation(gyro, accel, t, rate)
-    quaternion_filter.run_quaternion_filter(gyro, accel, t, q0, temp=temp)
-    smoother.smooth(gyro, accel, t, rate, with_sigma=True, temp=temp)
     offline_bias.rest_mask(gyro, accel, rate)
     preflight.preflight_loop(gyro, accel, t, q0)
-    quaternion_filter.temperature_offset_chunk(temp, 0.1, True, np.zeros(3), np.empty(n))
     # calibration: the moves' integration, the still intervals' clipped means
     starts = np.array([0, n // 3], np.int64)
     integration.integrate_segments(gyro, t, starts, starts + n // 6)
@@ -90,12 +125,6 @@ def compile_kernels(n: int = 3000) -> list[str]:
                                             np.ones((50, 7), np.int16))
     serial_protocol.FrameDecoder().feed(b"\x01\x02" + frames)
     ulog.message_walk_end(np.zeros(64, np.uint8), 16)
-    modules = (allan, clipped_stats, integration, compensation, complementary,
-               gyro_integration, offline_bias, preflight, quaternion_filter, smoother,
-               drift_smoother,
-               csv_format, serial_protocol, ulog)
-    return sorted(f"{m.__name__}.{k}" for m in modules for k, v in vars(m).items()
-                  if _compiled(v))
 
 
 def _compiled(v: object) -> bool:
@@ -108,18 +137,27 @@ def _compiled(v: object) -> bool:
     return bool(getattr(v, "signatures", None)) and hasattr(v, "py_func")
 
 
-def main() -> int:
+def main(argv: list[str]) -> int:
+    """``python -m imucal._warmup [part]``: every kernel (the two :data:`PARTS` in two
+    processes side by side when there are two cores), or one part."""
     t0 = time.perf_counter()
+    part = argv[0] if argv else None
+    if part is None and (os.cpu_count() or 1) > 1:
+        procs = [subprocess.Popen([sys.executable, "-m", "imucal._warmup", p]) for p in PARTS]
+        failed = sum(p.wait() != 0 for p in procs)
+        print(f"imucal warm-up: kernels compiled and cached in {time.perf_counter() - t0:.1f} s"
+              + (f" ({failed} part(s) failed)" if failed else ""), file=sys.stderr)
+        return 1 if failed else 0
     try:
-        names = compile_kernels()
+        names = compile_kernels(part=part)
     except Exception as exc:  # noqa: BLE001 - a warm-up never fails the build or the caller
         print(f"imucal warm-up: kernels not compiled ahead ({type(exc).__name__}: {exc}); "
               "numba compiles them at their first call", file=sys.stderr)
         return 1
-    print(f"imucal warm-up: {len(names)} kernels compiled and cached in "
-          f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    print(f"imucal warm-up{' (' + part + ')' if part else ''}: {len(names)} kernels compiled "
+          f"and cached in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))
