@@ -122,8 +122,11 @@ class QuaternionFilterSettings:
     −40…85 °C), deg/s/°C: with a temperature the bias is b + c·(T − T₀), c a Kalman state per
     axis whose prior is uniform within ± this (σ = bound/√3); T the low-passed temperature, T₀
     its start (0: c left out)."""
-    temperature_tau_s: float = 10.0
-    """Time constant of the temperature's low-pass for that, s."""
+    temperature_tau_s: float = 1.0
+    """Time constant of the temperature's low-pass for that, s: only against its reading's
+    noise, which is small (a count is 1/340 °C: 0.008 mrad/s at the bound), while every second
+    of lag costs c·dT/dt (a drone's IMU warming 0.02 °C/s, c at 2 mrad/s/°C: 0.04 mrad/s per
+    second of lag; 10 s, as before, left drone seeds 1 and 4 0.35–0.5 mrad/s further off)."""
     bias_clip_dps: float = 2.0
     """Largest bias innovation one motion update may use, deg/s."""
     bias_estimation: bool = True
