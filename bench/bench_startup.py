@@ -28,6 +28,10 @@ an idle machine's; CPU seconds (user + system) are the steadier figure:
     events (load-dependent), the quaternion filter's ≈ 70 % of it; before issue 19's work on
     it 27.1 s first vs 9.0 s warm (3.01×), 27 s of compiling (Allan 7.3, CSV 2.8, clipped
     means 1.1 of it, which short recordings now do without numba);
+  * again at 501cf2e (load 10-11, --repeat 3): installed wheel first 29.2 s wall / 9.8 s CPU,
+    warm 31.0 / 9.5 (0.94× wall, 1.04× CPU), 0 kernels compiled; without the installed cache
+    first 60.4 / 19.0, warm 34.1 / 9.5 (1.77×, 2.00×), 20 kernels compiled; the wheel build
+    120.6 s wall (49 cached signatures);
   * the price: ``pip wheel`` 95-113 s with the warm-up against 25 s without
     (IMUCAL_NO_WARMUP=1), interleaved, load 9-10 (a serial warm-up then: 20.3 s CPU). The
     warm-up now compiles its two halves side by side (imucal/_warmup.py PARTS): 11.9 and 13.7 s
