@@ -215,18 +215,20 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
         q, v, s, vo = row["quaternion"][0], row["vqf"][0], row["smoother"][0], \
             row["vqf-offline"][0]
         ok = (q <= 1.1 * v, s <= vo, row["quaternion"][1] <= row["vqf"][1],
+              row["smoother"][1] <= row["vqf-offline"][1],
               (row["quaternion"][2] or 0) <= 0.005, (row["smoother"][2] or 0) <= 0.005,
               row["quaternion"][4] is not False, row["smoother"][4] is not False)
         checks.append((name, ok))
-        worst[name] = (q / v, s / vo, row["quaternion"][1], row["vqf"][1])
+        worst[name] = (q / v, s / vo, row["quaternion"][1], row["vqf"][1], row["smoother"][1],
+                       row["vqf-offline"][1])
     print("targets per case (quaternion ≤ 1.1×VQF, smoother ≤ offline VQF, quaternion yaw ≤ "
-          "VQF yaw, quaternion / smoother bias ≤ 5 mrad/s, quaternion / smoother bias right "
-          "or abstains):")
+          "VQF yaw, smoother yaw ≤ offline VQF yaw, quaternion / smoother bias ≤ 5 mrad/s, "
+          "quaternion / smoother bias right or abstains):")
     for name, ok in checks:
         w = worst[name]
         print(f"  {name[:28]:28s} " + " ".join("yes" if x else "NO " for x in ok)
               + f"   ratios q/VQF {w[0]:.2f}, smoother/offline {w[1]:.2f}, yaw {w[2]:.1f}° vs "
-              f"VQF {w[3]:.1f}°")
+              f"VQF {w[3]:.1f}°, smoother {w[4]:.2f}° vs offline {w[5]:.2f}°")
     print("  met in " + ", ".join(f"{sum(c[1][i] for c in checks)}/{len(checks)}" for i in
                                   range(len(checks[0][1]))) + " cases")
     speeds = {m: np.mean([row[m][3] for _, row in rows]) for m in COMPARED}
