@@ -165,11 +165,14 @@ def test_a_reference_covering_part_of_the_session_is_warned(tmp_path, flight_ses
     n = len(lines) - 1
     part = tmp_path / "ref10.csv"
     part.write_text("\n".join(lines[: 1 + n // 10]) + "\n")
-    proc = run_cli("fuse", csv, "--reference", part, "--json")
+    # the quaternion filter: the complementary filter's own warning (the flight's attitudes
+    # are beyond its small-angle form's) is not this test's
+    proc = run_cli("fuse", csv, "--method", "quaternion", "--reference", part, "--json")
     w = json.loads(proc.stdout)["warnings"]
     assert len(w) == 1 and "covers 10.0 % of the session" in w[0], w
     assert "covers 10.0 %" in proc.stderr
-    assert json.loads(run_cli("fuse", csv, "--reference", ref, "--json").stdout)["warnings"] == []
+    assert json.loads(run_cli("fuse", csv, "--method", "quaternion", "--reference", ref,
+                              "--json").stdout)["warnings"] == []
     proc = run_cli("report", csv, "--reference", part, "-o", tmp_path / "r.html")
     assert "covers 10.0 %" in proc.stderr
     late = tmp_path / "late.csv"  # the times in ms: past the session's end
@@ -177,6 +180,12 @@ def test_a_reference_covering_part_of_the_session_is_warned(tmp_path, flight_ses
                          for r in lines[1:]]
     late.write_text("\n".join(rows) + "\n")
     assert_one_line_error(run_cli("fuse", csv, "--reference", late, check=False),
+                          "t must be in seconds", "milliseconds")
+    past = tmp_path / "past.csv"  # in seconds, but after the session's end
+    rows = [lines[0]] + [",".join([str(float(r.split(",")[0]) + 1e5), *r.split(",")[1:]])
+                         for r in lines[1:]]
+    past.write_text("\n".join(rows) + "\n")
+    assert_one_line_error(run_cli("fuse", csv, "--reference", past, check=False),
                           "no sample of the session", "seconds")
 
 
@@ -243,9 +252,10 @@ def test_another_boards_calibration_is_warned(tmp_path):
     for method in ("complementary", "vqf", "smoother"):
         ok = json.loads(run_cli("fuse", flight, "--method", method, "--calibration", own,
                                 "--json").stdout)
-        assert ok["warnings"] == [], (method, ok["warnings"])
+        # (the complementary filter's small-angle warning on a flight is not this test's)
+        assert [x for x in ok["warnings"] if "outside what" not in x] == [], (method, ok)
         proc = run_cli("fuse", flight, "--method", method, "--calibration", other, "--json")
-        w = json.loads(proc.stdout)["warnings"]
+        w = [x for x in json.loads(proc.stdout)["warnings"] if "outside what" not in x]
         assert len(w) == 1 and "another board's" in w[0] and "10.3 deg/s" in w[0], (method, w)
         assert "another board's" in proc.stderr
     from imucal.io.calibration_file import apply_calibration, read_calibration

@@ -224,12 +224,55 @@ def gap_warning(data: ImuData) -> str | None:
             "return to the accelerometer's tilt within their time constant)")
 
 
+SMALL_ANGLE_DEG = 30.0
+SMALL_ANGLE_SHARE = 0.05
+"""The complementary filter integrates gx into roll and gy into pitch (the thesis' small-angle
+form): beyond 30° of roll or pitch the neglected coupling (tan 30° ≈ 0.58 of the other rates)
+is no longer small. Warned when more than 5 % of the samples are there."""
+EULER_PITCH_DEG = 75.0
+EULER_SHARE = 0.001
+"""The Euler-angle forms (compensation --form euler, gyro --kinematics euler) divide by
+cos(pitch): near ±90° they break down. Warned when more than 0.1 % of the samples pass 75°."""
+
+
+def euler_form_warning(data: ImuData, s: FuseSettings) -> str | None:
+    """A warning when the recording's attitude (the accelerometer's tilt, a block at a time)
+    leaves the range the method's angle form holds in; None for the vector/quaternion forms."""
+    if isinstance(s, ComplementaryFuse):
+        limit, share, what = SMALL_ANGLE_DEG, SMALL_ANGLE_SHARE, (
+            "the complementary filter's small-angle form (roll from gx, pitch from gy)")
+    elif isinstance(s, CompensationFuse) and s.form == "euler":
+        limit, share, what = EULER_PITCH_DEG, EULER_SHARE, "the compensation scheme's Euler form"
+    elif isinstance(s, GyroFuse) and s.kinematics == "euler":
+        limit, share, what = EULER_PITCH_DEG, EULER_SHARE, "the Euler-angle kinematics"
+    else:
+        return None
+    from imucal.algo.attitude.tilt import tilt_angles
+
+    beyond, worst = 0, 0.0
+    for i in range(0, data.n, quat.BLOCK):
+        roll, pitch = tilt_angles(data.accel[i:i + quat.BLOCK])
+        angle = np.abs(pitch) if limit == EULER_PITCH_DEG else np.maximum(np.abs(roll),
+                                                                        np.abs(pitch))
+        deg = np.degrees(angle)
+        beyond += int((deg > limit).sum())
+        worst = max(worst, float(deg.max(initial=0.0)))
+    if not data.n or beyond <= share * data.n:
+        return None
+    angle_name = "pitch" if limit == EULER_PITCH_DEG else "roll or pitch"
+    return (f"{100 * beyond / data.n:.1f} % of the samples have {angle_name} beyond {limit:g}° "
+            f"(up to {worst:.0f}°), outside what {what} holds: its attitude there is off; the "
+            "vector and quaternion methods hold at any attitude (--method quaternion, vqf, "
+            "smoother, or compensation --form vector)")
+
+
 def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
     """Attitude at every sample by the method ``s`` is the settings of; a gap in the samples
     longer than :func:`step_cap` is warned (:func:`gap_warning`)."""
     result = _fuse(data, s, PLAIN_ROWS)
-    if (w := gap_warning(data)) is not None:
-        result.warnings.append(w)
+    for w in (gap_warning(data), euler_form_warning(data, s)):
+        if w is not None:
+            result.warnings.append(w)
     if data.rate_hz < mpu6050.MIN_RATE_HZ:
         result.warnings.append(
             f"the samples come at {data.rate_hz:.3g} Hz, below the slowest an MPU-6050 runs "
