@@ -67,21 +67,26 @@ def arrays_of(n: int) -> tuple[dict, object]:
     return {k: np.concatenate(v)[:n] for k, v in parts.items()}, sim.config
 
 
+WRITE_CPU: list[float] = []
+"""CPU seconds of every write() (this process), beside the wall seconds it returns."""
+
+
 def write(path: Path, arrays: dict, config, compression: str, level: int | None) -> float:
-    """Write a session; returns seconds."""
+    """Write a session; returns seconds (and appends the CPU seconds to WRITE_CPU)."""
     from imucal.session import records as mr
     from imucal.session.writer import SessionWriter
 
     n = len(arrays["raw"])
     if level is not None:
         mr.ZSTD_LEVEL = level
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with SessionWriter(path, config, compression=compression) as w:
         step = 1_000_000
         for i in range(0, n, step):
             s = slice(i, i + step)
             w.write_samples(arrays["raw"][s], arrays["counter"][s], arrays["device_time_us"][s],
                             arrays["log_time_ns"][s])
+    WRITE_CPU.append(time.process_time() - c0)
     return time.perf_counter() - t0
 
 
@@ -130,8 +135,10 @@ def run(p, pq):
 """,
     "floor": """
 # The least any reader of these chunks does: read each chunk (offsets from the summary's chunk
-# index), decompress it and copy its four fields once into preallocated arrays, on 2 threads;
-# no CRC, no check of the records, no handling of other records or damage.
+# index) into a buffer it reuses, decompress it into another (block by block, as the reader
+# does: records.decompress_into) and copy its four fields once into preallocated arrays, on 2
+# threads; no CRC, no check of the records, no handling of other records or damage.
+import threading
 import numpy as np
 from concurrent.futures import ThreadPoolExecutor
 from imucal.session import records as mr, schema as ss
@@ -150,10 +157,15 @@ def run(p, pq):
     dst = {k: a.view(f"V{a.itemsize * (a.shape[1] if a.ndim > 1 else 1)}").reshape(n)
            for k, a in out.items()}
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+    local = threading.local()
     def one(i):
         off, ln = chunks[i]
-        ch = mr.parse_chunk(memoryview(src.read(off + 9, ln - 9)))
-        rec = np.frombuffer(mr.decompress(ch.data, ch.compression, ch.uncompressed_size), dt)
+        if not hasattr(local, "raw"):
+            local.raw = np.empty(max(l for _, l in chunks), np.uint8)
+            local.buf = np.empty(max(sizes) * dt.itemsize, np.uint8)
+        ch = mr.parse_chunk(src.read_into(off + 9, ln - 9, local.raw))
+        data = mr.decompress_into(ch.data, ch.compression, ch.uncompressed_size, local.buf)
+        rec = np.frombuffer(data, dt)
         a, b = starts[i], starts[i] + len(rec)
         for f, d in dst.items():
             v = rec[f] if f == "log_time" else rec["payload"][f]
@@ -187,15 +199,16 @@ def child(kind: str, path: str, parquet: str, repeat: int) -> None:
     exec(CHILD[kind], ns)
     base = rss_kib("VmRSS")
     reset_peak()
-    times = []
+    times, cpu = [], []
     n = 0
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         n = ns["run"](path, parquet)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     peak = rss_kib("VmHWM")
     print(json.dumps({"n": n, "best_s": min(times), "median_s": float(np.median(times)),
-                      "peak_extra_bytes": (peak - base) * 1024}))
+                      "cpu_s": min(cpu), "peak_extra_bytes": (peak - base) * 1024}))
 
 
 def measure(kind: str, path: Path, parquet: Path, repeat: int) -> dict:
@@ -281,12 +294,13 @@ def main() -> None:
         for k in kinds:
             res[k].append(measure(k, path, parquet, a.repeat))
     best = {k: min(r["best_s"] for r in v) for k, v in res.items()}
+    med = {k: float(np.median([r["best_s"] for r in v])) for k, v in res.items()}
+    cpu = {k: min(r["cpu_s"] for r in v) for k, v in res.items()}
     for k, v in res.items():
         assert v[0]["n"] == n, (k, v[0]["n"])
-        print(f"  {k:13s} load best {best[k]:.3f} s (median of rounds "
-              f"{np.median([r['best_s'] for r in v]):.3f}), peak extra memory "
-              f"{v[0]['peak_extra_bytes'] / 1e6:.0f} MB ({v[0]['peak_extra_bytes'] / raw_b:.2f}× "
-              "decoded)")
+        print(f"  {k:13s} load best {best[k]:.3f} s (median of rounds {med[k]:.3f}), CPU "
+              f"{cpu[k]:.3f} s, peak extra memory {v[0]['peak_extra_bytes'] / 1e6:.0f} MB "
+              f"({v[0]['peak_extra_bytes'] / raw_b:.2f}× decoded)")
     m = None if a.skip_mcap else measure("mcap", path, parquet, 1)
     # chunk compression: size, write and read speed of each
     levels = [int(x) for x in a.levels.split(",") if x.strip()]
@@ -294,15 +308,18 @@ def main() -> None:
     # written and loaded codec by codec in interleaved rounds, so machine load hits all alike
     codecs = [("", None), ("lz4", None)] + [("zstd", lv) for lv in levels]
     files = [WORK / f"store_{n}_{comp or 'none'}{level or ''}.mcap" for comp, level in codecs]
+    WRITE_CPU.clear()
     write_s = [min(w) for w in zip(*[[write(p, arrays, config, comp, level)
                                        for p, (comp, level) in zip(files, codecs, strict=True)]
                                       for _ in range(2)], strict=True)]
+    write_cpu = [min(WRITE_CPU[i], WRITE_CPU[i + len(codecs)]) for i in range(len(codecs))]
     load_s = [min(r) for r in zip(*[[measure("imucal", p, parquet, a.repeat)["best_s"]
                                      for p in files] for _ in range(a.rounds)], strict=True)]
     table = []
-    for p, (comp, level), ws, ls in zip(files, codecs, write_s, load_s, strict=True):
+    for p, (comp, level), ws, wc, ls in zip(files, codecs, write_s, write_cpu, load_s,
+                                             strict=True):
         name = (comp or "none") if level is None else f"zstd-{level}"
-        table.append((name, p.stat().st_size, n / ws, ls, file_parts(p)))
+        table.append((name, p.stat().st_size, n / ws, ls, file_parts(p), n / wc))
         p.unlink()
     mr.ZSTD_LEVEL = default_level
     load1 = os.getloadavg()
@@ -313,11 +330,15 @@ def main() -> None:
           f"{load1[0]:.1f} at the end ({os.cpu_count()} cores):")
     r_load = best["imucal"] / best["npload"]
     print(f"  load   imucal {best['imucal']:.3f} s vs np.load {best['npload']:.3f} s of the same "
-          f"arrays: {r_load:.2f}× {verdict(r_load, 2.5)}")
+          f"arrays: {r_load:.2f}× {verdict(r_load, 2.5)}; median of rounds "
+          f"{med['imucal'] / med['npload']:.2f}×")
+    print(f"         CPU (all threads) {cpu['imucal']:.3f} s vs {cpu['npload']:.3f} s: "
+          f"{cpu['imucal'] / cpu['npload']:.2f}× (np.load runs on one core, imucal on two: on "
+          f"an idle 2-core machine the wall ratio is about half this and more)")
     r_crc = best["imucal"] / best["imucal-nocrc"]
     print(f"         of which beyond decompressing and one copy (2 threads, no checks: "
-          f"{best['floor']:.3f} s, {best['floor'] / best['npload']:.2f}× np.load): "
-          f"{best['imucal'] / best['floor']:.2f}× that floor")
+          f"{best['floor']:.3f} s, {best['floor'] / best['npload']:.2f}× np.load, CPU "
+          f"{cpu['floor']:.3f} s): {best['imucal'] / best['floor']:.2f}× that floor")
     print(f"  CRC    checked {best['imucal']:.3f} s vs unchecked {best['imucal-nocrc']:.3f} s: "
           f"{r_crc:.3f}× {verdict(r_crc, 1.10)}")
     crc_s = crc_seconds(path)
@@ -326,8 +347,10 @@ def main() -> None:
     print(f"  file   {DEFAULT_COMPRESSION} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "
           f"{size / raw_b:.3f}× {verdict(size / raw_b, 0.7)}; vs Parquet (zstd) "
           f"{pq_size / 1e6:.1f} MB: {size / pq_size:.2f}× (Parquet/raw {pq_size / raw_b:.2f}×)")
+    cpu_rate = max(t[5] for t in table if t[0] == DEFAULT_COMPRESSION)
     print(f"  write  {DEFAULT_COMPRESSION} {write_rate / 1e6:.2f} M samples/s "
-          f"{verdict(write_rate / 1e6, 1.0, below=False)}")
+          f"{verdict(write_rate / 1e6, 1.0, below=False)} ({cpu_rate / 1e6:.2f} M samples per "
+          "CPU second: the wall rate on a machine whose other jobs leave a core free)")
     print(f"  vs Parquet load: imucal {best['imucal']:.3f} s vs {best['parquet']:.3f} s: "
           f"{best['imucal'] / best['parquet']:.2f}× the time")
     if m is not None:
@@ -337,12 +360,12 @@ def main() -> None:
     print("\nchunk compression (file/raw target ≤ 0.70, write ≥ 1.0 M samples/s; load against "
           "the np.load above):")
     print("  compression  file/raw  file/parquet  B/sample: chunks + msg index + rest  "
-          "write M/s  load s  load/np.load")
-    for name, fsize, rate, load_s, parts in table:
+          "write M/s (per CPU s)  load s  load/np.load")
+    for name, fsize, rate, load_s, parts, cpu_rate in table:
         print(f"  {name:11s}  {fsize / raw_b:8.3f}  {fsize / pq_size:12.2f}  "
               f"{parts['chunks'] / n:16.2f} + {parts['message indexes'] / n:9.2f} + "
-              f"{parts['the rest'] / n:4.2f}  {rate / 1e6:9.2f}  {load_s:6.3f}  "
-              f"{load_s / best['npload']:12.2f}")
+              f"{parts['the rest'] / n:4.2f}  {rate / 1e6:9.2f} ({cpu_rate / 1e6:5.2f})      "
+              f"{load_s:6.3f}  {load_s / best['npload']:12.2f}")
     index = 16 * n / raw_b
     print(f"  (a message index entry is 16 B per sample, outside the compressed chunks by the "
           f"MCAP spec: {index:.2f}× the raw arrays on its own, so 0.70× would leave the chunks "

@@ -459,13 +459,17 @@ class _Reader:
                     target[0].copy(run, target[1])
 
     def decompress_chunk(self, body: int, length: int, specs: ChannelSpecs | None = None,
-                         out: np.ndarray | None = None) -> tuple[Any, tuple[int, str] | None]:
+                         out: np.ndarray | None = None, raw: np.ndarray | None = None
+                         ) -> tuple[Any, tuple[int, str] | None]:
         """(the chunk's records, None) once they decompress and pass the CRC check: a view of
-        ``out`` (a buffer the worker reuses) when given and large enough, else their own bytes.
+        ``out`` (a buffer the worker reuses) when given and large enough, else their own bytes;
+        the chunk record is read into ``raw`` (reused too) when given and large enough.
         A damaged LZ4 chunk of checksummed blocks gives (the messages of its sound blocks,
         (bytes lost, why)) instead (:func:`salvage_records`, with ``specs``); any other damage
         raises ``_Corrupt``."""
-        ch = mr.parse_chunk(memoryview(self.buf.read(body, length)))  # no copy of the data
+        record = (self.buf.read_into(body, length, raw) if raw is not None and length <= len(raw)
+                  else memoryview(self.buf.read(body, length)))
+        ch = mr.parse_chunk(record)  # no copy of the data
         size = ch.uncompressed_size
         try:
             try:
@@ -627,13 +631,15 @@ class _Reader:
         taken = itertools.count()
         stop = threading.Event()
 
+        read_size = max((c.length for c in plan if c.cid is not None), default=0)
+
         def work() -> None:
-            buf = np.empty(largest, np.uint8)
+            buf, raw = np.empty(largest, np.uint8), np.empty(read_size, np.uint8)
             while not stop.is_set() and (i := next(taken)) < len(plan):
                 c = plan[i]
                 try:
-                    data, note = self.decompress_chunk(c.body, c.length, specs,
-                                                       buf if c.cid is not None else None)
+                    data, note = self.decompress_chunk(
+                        c.body, c.length, specs, *((buf, raw) if c.cid is not None else ()))
                 except _Corrupt as why:
                     results[i] = (0, None, None, (c.length + _HEAD, str(why)))
                     continue
@@ -653,8 +659,8 @@ class _Reader:
                 results[i] = (len(rec), int(seq[0]), int(seq[-1]), note) if len(rec) else \
                     (0, None, None, note)
 
-        with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
-            for future in [pool.submit(work) for _ in range(_WORKERS)]:
+        with ThreadPoolExecutor(max_workers=_PLANNED_WORKERS) as pool:
+            for future in [pool.submit(work) for _ in range(_PLANNED_WORKERS)]:
                 future.result()
         if stop.is_set():
             return False
@@ -819,6 +825,9 @@ _WORKERS = 3
 decompressed its chunk waits (idle) for the main thread to give it its output rows; the third
 keeps both cores decompressing meanwhile (best of interleaved loads of 4 M samples, busy
 machine: 0.13–0.14 s with 3 workers, 0.18–0.20 s with 2, 0.17 s with 4)."""
+_PLANNED_WORKERS = 3
+"""Worker threads of the planned path (:meth:`_Reader.process_planned`), where no worker waits
+for the main thread."""
 _AHEAD = 4
 """Groups of chunks decompressed ahead of the one being placed (bounds the memory in flight)."""
 _GROUP_BYTES = 1 << 19

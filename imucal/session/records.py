@@ -170,7 +170,8 @@ ZSTD_LEVEL = 1
 fixed-size records, no smaller (bench/bench_store.py measures them)."""
 
 
-def compress(data: bytes, compression: str) -> bytes:
+def compress(data, compression: str):
+    """Compress a chunk's records (bytes or any contiguous buffer, such as a numpy array)."""
     if compression == "":
         return data
     if compression == "lz4":
@@ -553,6 +554,15 @@ class PreadFile:
         if len(data) != n:
             raise Truncated(pos)
         return data
+
+    def read_into(self, pos: int, n: int, out) -> memoryview:
+        """``read`` into ``out`` (a writable buffer of at least ``n`` bytes the caller reuses:
+        no fresh memory per read); returns the ``n`` bytes as a view of it."""
+        view = memoryview(out).cast("B")[:n]
+        got = os.preadv(self._fd, [view], pos)
+        if got != n:
+            raise Truncated(pos)
+        return view
 
     def close(self) -> None:
         if self._fd >= 0:

@@ -320,14 +320,14 @@ class SessionWriter:
         for i in range(0, full, self.chunk_samples):
             part = rec[i : i + self.chunk_samples]
             lt = part["log_time"]
-            self._write_chunk(part.tobytes(), int(lt.min()), int(lt.max()), channel, lt,
+            self._write_chunk(part.view(np.uint8), int(lt.min()), int(lt.max()), channel, lt,
                               np.arange(len(part), dtype=np.uint64) * rec.dtype.itemsize)
         rest = rec[full:]
         self._pending_n[channel] = len(rest)
         if len(rest):
             pending.append(rest)
 
-    def _write_chunk(self, data: bytes, start_ns: int, end_ns: int, channel: int,
+    def _write_chunk(self, data: bytes | np.ndarray, start_ns: int, end_ns: int, channel: int,
                      log_times: np.ndarray, offsets: np.ndarray) -> None:
         """One chunk of one channel's records, then its MessageIndex record (each message's
         log time and offset in the chunk), as indexed readers such as rosbags expect."""
