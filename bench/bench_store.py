@@ -17,19 +17,20 @@ and the load time. It ends with every target as a pair and its ratio, and the lo
 Targets: CRC-checked load within 10 % of the unchecked one (issue 18); load ≤ 2.5× np.load,
 file ≤ 0.7× the raw arrays, writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap.
 
-Measured, 4 M samples, on the 2-core machine shared with other jobs (load average 5–10, so
-times are indicative; sizes are exact): load 3.3–5.9× np.load (best and median of interleaved
-rounds: imucal 0.12–0.20 s, np.load 0.024–0.05 s), 1.8× faster than the reader before issue 19's
-work in the same runs (0.22 / 0.30 s best / median), and 1.0–1.15× the floor, which is itself
-4.4–5.2× np.load: a chunk decompresses to 61 bytes per sample where the arrays hold 34, so
-2.5× is out of reach on two cores. CRC: 10–11 ms of CPU per load, 6–7 % of it (the
-checked/unchecked wall ratio swung 0.8–1.35 with the machine's load). imucal loads in
-0.35–0.61× Parquet's time and 572× faster than mcap iter_messages (1 M samples). Sizes against
-the raw arrays: none 2.27×, lz4 1.52× (1.55× with linked LZ4 blocks), zstd-1 1.26×, zstd-3
-1.22× (Parquet 0.52×); the message index records that rosbags and Foxglove need are 16 B per
+Measured, 10 M samples, on the 2-core machine shared with other jobs (load average 9–14, so the
+processes got well under a core each and wall times are inflated 3–6×; sizes are exact), as CPU
+seconds of all threads against np.load's (0.054–0.073 s): imucal 0.40–0.50 s = 6.8–7.5×, its
+floor (read, decompress into reused buffers, one copy, no checks) 0.36 s = 6.6×, the CRC 6 %
+(unchecked 0.38 s; the CRC alone 13–28 ms), uncompressed 16384-sample chunks 4.4×; the reader
+before its planned path took 16–20× on the same files. Decompressing is half of it (61 bytes
+per sample at LZ4's ~3 GB/s on these records, whatever the level), so on two idle cores a load
+takes about 3–4× np.load: issue 19's 2.5× is out of reach with LZ4 chunks (docs/session-format.md,
+"Load time"). Wall, at that load: imucal 1.33 s, np.load 0.17 s, Parquet 2.59 s (imucal 0.51×
+Parquet's time). Sizes against the raw arrays: none 2.27×, lz4 1.52×, zstd-1 1.26×, zstd-3
+1.23× (Parquet 0.52×); the message index records that rosbags and Foxglove need are 16 B per
 sample, 0.47× on their own, outside the compressed chunks (docs/session-format.md, "Size"), so
-0.7× is out of reach. lz4 stays the default (fastest load; zstd-1 loads 1.3–1.6× slower for
-18 % less). Writing: lz4 2.2–5.5, zstd-1 1.2–3.8 M samples/s.
+0.7× is out of reach. Writing: lz4 1.30 M samples/s (5.35 per CPU second), none 1.96 (8.8),
+zstd-1 0.77 (3.4).
 
     python bench/bench_store.py [--samples N] [--repeat R] [--rounds K] [--skip-mcap] [--levels 1,3]
 Needs pyarrow (pip install '.[bench]').
@@ -313,13 +314,15 @@ def main() -> None:
                                        for p, (comp, level) in zip(files, codecs, strict=True)]
                                       for _ in range(2)], strict=True)]
     write_cpu = [min(WRITE_CPU[i], WRITE_CPU[i + len(codecs)]) for i in range(len(codecs))]
-    load_s = [min(r) for r in zip(*[[measure("imucal", p, parquet, a.repeat)["best_s"]
-                                     for p in files] for _ in range(a.rounds)], strict=True)]
+    loads = list(zip(*[[measure("imucal", p, parquet, a.repeat) for p in files]
+                       for _ in range(a.rounds)], strict=True))
+    load_s = [min(r["best_s"] for r in m) for m in loads]
+    load_cpu = [min(r["cpu_s"] for r in m) for m in loads]
     table = []
-    for p, (comp, level), ws, wc, ls in zip(files, codecs, write_s, write_cpu, load_s,
-                                             strict=True):
+    for p, (comp, level), ws, wc, ls, lc in zip(files, codecs, write_s, write_cpu, load_s,
+                                                 load_cpu, strict=True):
         name = (comp or "none") if level is None else f"zstd-{level}"
-        table.append((name, p.stat().st_size, n / ws, ls, file_parts(p), n / wc))
+        table.append((name, p.stat().st_size, n / ws, ls, file_parts(p), n / wc, lc))
         p.unlink()
     mr.ZSTD_LEVEL = default_level
     load1 = os.getloadavg()
@@ -360,12 +363,13 @@ def main() -> None:
     print("\nchunk compression (file/raw target ≤ 0.70, write ≥ 1.0 M samples/s; load against "
           "the np.load above):")
     print("  compression  file/raw  file/parquet  B/sample: chunks + msg index + rest  "
-          "write M/s (per CPU s)  load s  load/np.load")
-    for name, fsize, rate, load_s, parts, cpu_rate in table:
+          "write M/s (per CPU s)  load s  load/np.load  load CPU s (/np.load)")
+    for name, fsize, rate, load_s, parts, cpu_rate, load_c in table:
         print(f"  {name:11s}  {fsize / raw_b:8.3f}  {fsize / pq_size:12.2f}  "
               f"{parts['chunks'] / n:16.2f} + {parts['message indexes'] / n:9.2f} + "
               f"{parts['the rest'] / n:4.2f}  {rate / 1e6:9.2f} ({cpu_rate / 1e6:5.2f})      "
-              f"{load_s:6.3f}  {load_s / best['npload']:12.2f}")
+              f"{load_s:6.3f}  {load_s / best['npload']:12.2f}  {load_c:10.3f} "
+              f"({load_c / cpu['npload']:.2f})")
     index = 16 * n / raw_b
     print(f"  (a message index entry is 16 B per sample, outside the compressed chunks by the "
           f"MCAP spec: {index:.2f}× the raw arrays on its own, so 0.70× would leave the chunks "

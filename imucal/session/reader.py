@@ -2,9 +2,13 @@
 
 The fast path never decodes message by message: it walks the file's top-level records, decompresses
 each chunk whole and views runs of fixed-size Message records as numpy structured arrays, copying
-their fields straight into the output arrays (preallocated from the summary's statistics when the
-file has one). ``read_session_reference`` is the slow obvious version (the ``mcap`` library's
-reader, one message at a time) that the tests keep equal to it.
+their fields straight into the output arrays. In a file laid out as imucal writes it (every chunk
+one channel's records, followed by its message index), each chunk's output rows are known before
+it is read (:meth:`_Reader.plan`), so worker threads read, decompress, check and copy chunk after
+chunk into memory they reuse, with no hand-off to the main thread (:meth:`_Reader.process_planned`);
+any other layout goes through :meth:`_Reader.process_general`, where the main thread places every
+run in file order. The tests keep both paths equal, and equal to ``read_session_reference``, the
+slow obvious version (the ``mcap`` library's reader, one message at a time).
 
 A file whose writer was killed (no summary, no footer, a chunk cut short) loads up to its last
 complete record; the session is marked ``truncated``.
