@@ -11,6 +11,7 @@ import numpy as np
 from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import ImuData, from_session
 from imucal.io.load import is_session_file, load_imu
+from imucal.io.output import check_input_file
 from imucal.logs import log_kind
 from imucal.logs.common import SourceSelection
 from imucal.session.model import Session
@@ -24,6 +25,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
     and more; for a flight log also ``log`` (every IMU source with its rate, instance,
     temperature, duration and gaps; the attitude topic; board and parameters) and ``notes``."""
     path = Path(path)
+    check_input_file(path)  # before any sniffing: a FIFO would block it
     if log_kind(path) is not None or (selection is not None and selection.topic not in
                                       (None, "/imu/raw")):
         data = load_imu(path, units, selection)

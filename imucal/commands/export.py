@@ -59,11 +59,12 @@ def export_cmd(
     Time t is in seconds from the first sample, from the device's sample counter (jitter
     removed); dropped samples leave gaps in t."""
     from imucal.io.imu_csv import write_imu_csv, write_reference_csv
-    from imucal.io.output import atomic_output, check_outputs
+    from imucal.io.output import ATTITUDE_CSV, SAMPLES_CSV, atomic_output, check_outputs
 
     if frame not in ("sensor", "log"):  # before the input is read: the error is the only line
         raise ImucalError(f"--frame {frame!r}: give sensor or log")
-    check_outputs({"-o": output, "--reference": reference}, [session, calibration])
+    check_outputs({"-o": output, "--reference": reference}, [session, calibration],
+                  writes={"-o": SAMPLES_CSV, "--reference": ATTITUDE_CSV})
     if calibration is None and reference is None and frame == "sensor":
         from imucal._memory import release
 

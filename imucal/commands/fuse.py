@@ -120,9 +120,10 @@ def fuse_cmd(
     from imucal.analysis.fuse_settings import ComplementaryFuse, fuse_settings
     from imucal.api import fuse
     from imucal.io.attitude_csv import write_attitude_csv
-    from imucal.io.output import atomic_output, check_outputs
+    from imucal.io.output import ATTITUDE_CSV, atomic_output, check_outputs
 
-    check_outputs({"-o": output}, [session, reference, calibration])
+    check_outputs({"-o": output}, [session, reference, calibration],
+                  writes={"-o": ATTITUDE_CSV})
     _refuse_inapplicable(method.value, gain=gain, order=order, time_constant=time_constant,
                          form=form, tau=tau, kinematics=kinematics)
     settings = fuse_settings(method.value, gain=gain, order=order, time_constant_s=time_constant,

@@ -64,7 +64,7 @@ def report_cmd(
     from imucal.commands.common import load_input_and_session, load_reference
     from imucal.io.attitude_csv import read_attitude_csv
     from imucal.io.calibration_file import read_calibration
-    from imucal.io.output import atomic_output, check_outputs
+    from imucal.io.output import SAMPLES_CSV, atomic_output, check_outputs
     from imucal.report.html_report import Report
     from imucal.report.session_report import (
         add_sections,
@@ -80,7 +80,8 @@ def report_cmd(
     if attitude is not None and method is not None:
         raise ImucalError("give --attitude or --method, not both")
     check_outputs({"-o": output, "--summary": summary},
-                  [session, calibration, attitude, reference])
+                  [session, calibration, attitude, reference],
+                  writes={"-o": SAMPLES_CSV} if suffix == ".csv" else {})
     raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
                                           gyro_range, imu=imu, topic=topic)  # decoded once
     cal = read_calibration(calibration) if calibration is not None else None

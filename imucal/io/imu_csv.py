@@ -95,6 +95,9 @@ def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.Da
 
     if not path.exists():
         raise ImucalError(f"{path}: no such file")
+    from imucal.io.output import check_input_file
+
+    check_input_file(path)
     if path.stat().st_size == 0:
         raise ImucalError(f"{path}: the file is empty; expected a header row ({', '.join(required)})")
     try:

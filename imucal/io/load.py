@@ -11,6 +11,7 @@ from imucal._memory import release
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
 from imucal.io.imu_data import ImuData, from_session
+from imucal.io.output import check_input_file
 from imucal.logs.common import DEFAULT_SELECTION, SourceSelection
 from imucal.session import records as mcap_records
 from imucal.session import schema as ss
@@ -57,6 +58,7 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
     path = Path(path)
     if not path.exists():
         raise ImucalError(f"{path}: no such file")
+    check_input_file(path)  # a FIFO would block every reader below, /dev/zero never end
     kind = log_kind(path)
     sel = selection or DEFAULT_SELECTION
     if kind is None and sel.topic not in (None, ss.SAMPLE_TOPIC) and is_session_file(path):

@@ -8,12 +8,19 @@ Two promises (docs/conventions.md §3, "never overwrite or lose recorded data"):
   that are the same file.
 * :func:`atomic_output` writes to a temporary file beside the target and renames it into place
   only when the writing finished: an interrupted or failed write leaves the old file as it was.
+
+A recording is never written over: a session or flight log (:func:`recording_kind`), and a CSV
+of IMU samples or of attitudes (:func:`csv_table_kind`) unless the command writes that kind of
+CSV and imucal wrote the file (re-running an export). Inputs and outputs that are not regular
+files (a FIFO, a socket, /dev/zero) are refused too (:func:`check_input_file`); /dev/null and the
+process's own standard output stay writable.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import stat
 import uuid
 from collections.abc import Iterable, Iterator, Mapping
@@ -68,17 +75,144 @@ def recording_kind(path: str | Path) -> str | None:
     return next((kind for magic, kind in ROS_BAG_MAGIC.items() if head.startswith(magic)), None)
 
 
+SAMPLES_CSV = "samples"
+"""A CSV of IMU samples: the contract's columns t, ax … gz (or their FRD names), docs/conventions.md
+§3.1 — what `imucal export -o` and `imucal report -o table.csv` write."""
+ATTITUDE_CSV = "attitude"
+"""A CSV of attitudes: t, qw, qx, qy, qz — a reference (ground truth, §3.2) or an attitude CSV
+(§3.5) — what `imucal export --reference` and `imucal fuse -o` write."""
+_CSV_KIND_WORDS = {SAMPLES_CSV: "a CSV of IMU samples (t, ax … gz)",
+                   ATTITUDE_CSV: "a CSV of attitudes (t, qw … qz: a reference or attitude CSV)"}
+_SNIFF_BYTES = 1 << 16
+_SNIFF_ROWS = 20
+_FIXED6 = re.compile(r"-?[0-9]+\.[0-9]{6}")
+
+
+def csv_table_kind(path: str | Path) -> tuple[str, bool] | None:
+    """(:data:`SAMPLES_CSV` or :data:`ATTITUDE_CSV`, whether imucal wrote it) for a file whose
+    header row names IMU samples or attitudes, by its content (any name); None for any other
+    file. imucal's CSV writers (docs/conventions.md §3) write the header exactly as the column
+    names and every row as t in ``%.6f`` and the rest in ``%.9g`` (empty or nan where not
+    finite): a file whose first rows are all in that form is one imucal wrote. Reads 64 KiB."""
+    from imucal.io.imu_csv import FRD_REQUIRED, REQUIRED
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(_SNIFF_BYTES)
+    except OSError:
+        return None
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:
+        return None
+    lines = text.split("\n")
+    if len(head) == _SNIFF_BYTES:
+        lines = lines[:-1]  # the last one may be cut by the read
+    rows = [ln.rstrip("\r") for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
+    if not rows:
+        return None
+    header = rows[0].lstrip("\ufeff")
+    names = [f.strip().lower() for f in header.split(",")]
+    if set(REQUIRED) <= set(names) or set(FRD_REQUIRED) <= set(names):
+        kind = SAMPLES_CSV
+    elif {"t", "qw", "qx", "qy", "qz"} <= set(names):
+        kind = ATTITUDE_CSV
+    else:
+        return None
+    return kind, _written_by_imucal(header, names, rows[1:1 + _SNIFF_ROWS])
+
+
+def _written_by_imucal(header: str, names: list[str], rows: list[str]) -> bool:
+    if not rows or header != ",".join(names) or len(set(names)) != len(names):
+        return False
+    for row in rows:
+        fields = row.split(",")
+        if len(fields) != len(names):
+            return False
+        for name, v in zip(names, fields, strict=True):
+            if name == "t":
+                if not _FIXED6.fullmatch(v):
+                    return False
+                continue
+            if v == "":
+                continue
+            try:
+                if f"{float(v):.9g}" != v:
+                    return False
+            except ValueError:
+                return False
+    return True
+
+
+def check_input_file(path: str | Path) -> None:
+    """Refuse an input that exists but is neither a regular file nor a folder (a ROS 2 bag is
+    one): a FIFO would block the reader until something writes to it, and a device such as
+    /dev/zero never ends. A missing input is left to the reader (it names what it expected)."""
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return
+    raise ImucalError(f"{path}: {_special_kind(mode)}, not a regular file: imucal reads a "
+                      "recording from a file (copy it into one first)")
+
+
+def _special_kind(mode: int) -> str:
+    if stat.S_ISFIFO(mode):
+        return "a named pipe (FIFO)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode):
+        return "a character device"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    return "a special file"
+
+
+def _writable_special(path: Path, mode: int) -> bool:
+    """/dev/null, a terminal, and this process's own standard output or error (e.g. -o
+    /dev/stdout into a pipe) may be written in place; any other FIFO or device may not."""
+    if stat.S_ISCHR(mode):
+        return True
+    st = os.stat(path)
+    for fd in (1, 2):
+        try:
+            own = os.fstat(fd)
+        except OSError:
+            continue
+        if (own.st_dev, own.st_ino) == (st.st_dev, st.st_ino):
+            return True
+    return False
+
+
 def check_outputs(outputs: Mapping[str, str | Path | None],
                   inputs: Iterable[str | Path | None], *, folders: bool = True,
-                  sessions: bool = False) -> None:
+                  sessions: bool = False, writes: Mapping[str, str] | None = None) -> None:
     """Refuse outputs that are inputs, or that are each other (``outputs``: option name → path;
-    ``None`` entries are skipped), an output that would replace a recording (a session or a
-    flight log) unless ``sessions`` (a command that writes sessions: it refuses any existing
-    file unless --force, :func:`refuse_existing`), and — with ``folders`` — outputs whose
-    folder does not exist (:func:`check_output_folders`). Called before any input is read, so
-    the error is the only thing printed. Raises ImucalError naming the problem and the fix."""
+    ``None`` entries are skipped), inputs and outputs that are not regular files (an output may
+    be /dev/null or the process's standard output), an output that would replace a recording (a
+    session or a flight log) unless ``sessions`` (a command that writes sessions: it refuses any
+    existing file unless --force, :func:`refuse_existing`), an output that is a CSV of IMU
+    samples or attitudes (:func:`csv_table_kind`) unless ``writes`` (option name →
+    :data:`SAMPLES_CSV` / :data:`ATTITUDE_CSV`) says the option writes that kind and imucal
+    wrote the file, and — with ``folders`` — outputs whose folder does not exist
+    (:func:`check_output_folders`). Called before any input is read, so the error is the only
+    thing printed. Raises ImucalError naming the problem and the fix."""
     ins = [Path(p) for p in inputs if p is not None]
     outs = [(name, Path(p)) for name, p in outputs.items() if p is not None]
+    for inp in ins:
+        check_input_file(inp)
+    for name, out in outs:
+        try:
+            mode = os.stat(out).st_mode
+        except (OSError, ValueError):
+            continue
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)) and not _writable_special(out, mode):
+            raise ImucalError(f"{name} {out} is {_special_kind(mode)}, not a regular file: "
+                              "imucal writes outputs to files (or /dev/stdout); choose a file "
+                              "name (nothing was written)")
     for name, out in outs:
         for inp in ins:
             if same_file(out, inp):
@@ -98,6 +232,22 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
         if kind is not None:
             raise ImucalError(f"{name} {out} is {kind}, a recording: imucal never writes over "
                               "one; choose another output name (nothing was written)")
+        table = csv_table_kind(out) if out.is_file() else None
+        if table is None:
+            continue
+        what, ours = table
+        if not ours:
+            raise ImucalError(
+                f"{name} {out} is {_CSV_KIND_WORDS[what]} that imucal did not write, a "
+                "recording: imucal never writes over one; choose another output name (nothing "
+                "was written)")
+        writes_kind = (writes or {}).get(name)
+        if writes_kind != what:
+            written = ("another kind of file" if writes_kind is None else
+                     _CSV_KIND_WORDS[writes_kind].split(" (")[0])
+            raise ImucalError(
+                f"{name} {out} is {_CSV_KIND_WORDS[what]}, and {name} writes {written}: choose "
+                "another output name (nothing was written)")
     if folders:
         check_output_folders(outputs)
 
@@ -145,8 +295,8 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     on any error it is removed and ``path`` is untouched. OS errors (a missing folder, no
     permission, a full disk) become an ImucalError naming ``path``."""
     path = Path(path)
-    if path.is_symlink():  # replace the file the link leads to, and keep the link
-        path = Path(os.path.realpath(path))
+    if path.is_symlink() and not _is_special(path):  # replace the file the link leads to,
+        path = Path(os.path.realpath(path))  # and keep the link (/dev/stdout is opened as is)
     if path.is_dir():
         raise ImucalError(f"{path} is a directory; give a file name for the output")
     if _is_special(path):

@@ -979,6 +979,9 @@ def _open_file(path: Path) -> tuple[mr.PreadFile, bool]:
         raise ImucalError(f"{path}: no such file")
     if path.is_dir():
         raise ImucalError(f"{path}: is a directory, expected a session .mcap file")
+    if not path.is_file():  # a FIFO would block the read, a device never end
+        raise ImucalError(f"{path}: not a regular file (a pipe or a device), expected a "
+                          "session .mcap file")
     size = path.stat().st_size
     if size == 0:
         raise ImucalError(f"{path}: the file is empty (0 bytes); record a session into it first")
