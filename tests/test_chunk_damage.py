@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, run_cli
+from conftest import SHARED_DATA, assert_one_line_error, run_cli
 from mcap.reader import make_reader
 
 from imucal.errors import ImucalWarning
@@ -213,3 +213,94 @@ def test_an_undamaged_file_whose_sequence_starts_late_drops_nothing(tmp_path):
         w.write_samples(*_samples(2000))
     s = read_session(path)
     assert not s.truncated and s.dropped == 0 and s.lost_before == 0
+
+
+def _chunks_of(path, topic: str) -> list[tuple[int, int, int]]:
+    """(start, length, messages) of every chunk holding only ``topic``'s messages."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    cid = next(c.id for c in summary.channels.values() if c.topic == topic)
+    return sorted((ci.chunk_start_offset, ci.chunk_length, (ci.message_index_length - 15) // 16)
+                  for ci in summary.chunk_indexes if set(ci.message_index_offsets) == {cid})
+
+
+def _unclosed(path, out) -> None:
+    """The file without its summary and footer (a writer that died after its last chunk)."""
+    import struct
+
+    data = path.read_bytes()
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)[0]
+    out.write_bytes(data[:summary_start])
+
+
+@pytest.mark.parametrize(("topic", "words"), [("/imucal/truth", "ground-truth messages"),
+                                              ("/imu/raw", "samples")])
+def test_the_damage_warning_says_what_each_channel_lost(tmp_path, topic, words):
+    """Tester's F1: a lost truth chunk was warned as "recovered 12,003 samples" only."""
+    path = SAMPLES / "flight.mcap"
+    start, length, n = _chunks_of(path, topic)[1]
+    bad = tmp_path / "bad.mcap"
+    _flip(path, start + length // 2, bad)
+    with pytest.warns(ImucalWarning, match=f"; lost {n:,} {words}\\. "):
+        s = read_session(bad)  # the summary's count minus those read
+    assert s.lost_messages == {topic: n}
+    proc = run_cli("info", bad, "--json")
+    assert json.loads(proc.stdout)["lost_messages"] == {topic: n}
+    assert f"lost {n:,} {words}" in proc.stderr
+    # without a summary: the gap in the channel's sequence numbers says the same
+    unclosed = tmp_path / "unclosed.mcap"
+    _unclosed(bad, unclosed)
+    with pytest.warns(ImucalWarning, match="summary and footer are missing"):
+        s = read_session(unclosed)
+    assert s.lost_messages == {topic: n}
+    _unclosed(path, unclosed)
+    with pytest.warns(ImucalWarning, match="summary and footer are missing"):
+        assert read_session(unclosed).lost_messages == {}  # nothing lost, none claimed
+
+
+def test_a_repaired_copy_records_what_each_channel_lost(tmp_path):
+    """Tester's F18: the copy said "dropped 0" and nothing else; its truth loss vanished."""
+    path = SAMPLES / "flight.mcap"
+    start, length, n = _chunks_of(path, "/imucal/truth")[0]
+    bad = tmp_path / "bad.mcap"
+    _flip(path, start + length // 2, bad)
+    fixed = tmp_path / "fixed.mcap"
+    proc = run_cli("repair", bad, "-o", fixed)
+    assert f"lost {n:,} ground-truth messages" in proc.stdout
+    info = json.loads(run_cli("info", fixed, "--json").stdout)
+    assert not info["truncated"] and info["lost_messages"] == {"/imucal/truth": n}
+    assert json.loads(info["repaired"]["lost_messages"]) == {"/imucal/truth": n}
+    assert f"{n:,} ground-truth messages" in run_cli("info", fixed).stdout
+    fuse = json.loads(run_cli("fuse", fixed, "--json").stdout)
+    assert any("ground truth covers" in w for w in fuse["warnings"]), fuse["warnings"]
+    again = tmp_path / "again.mcap"  # a repair of the complete copy keeps the record
+    run_cli("repair", fixed, "-o", again)
+    assert json.loads(run_cli("info", again, "--json").stdout)["lost_messages"] == {
+        "/imucal/truth": n}
+
+
+def test_repair_refuses_when_no_sample_survives_and_what_it_does_not_take(tmp_path):
+    """Tester's F19: repair wrote a 0-sample session (exit 0), and told a CSV's or a .BIN's
+    owner to give "a contract .csv", which repair does not take."""
+    path = tmp_path / "one.mcap"
+    with SessionWriter(path, SensorConfig(), chunk_samples=10_000) as w:
+        w.write_samples(*_samples(500))
+    (start, length), = _chunk_offsets(path)
+    bad = tmp_path / "bad.mcap"
+    _flip(path, start + length // 2, bad)
+    out = tmp_path / "out.mcap"
+    proc = run_cli("repair", bad, "-o", out, check=False)
+    assert_one_line_error(proc, "no sample could be recovered", "nothing to repair",
+                          "nothing was written")
+    assert proc.returncode == 2 and not out.exists()
+    csv = tmp_path / "rec.csv"
+    csv.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.01,0,0,9.8,0,0,0\n")
+    flight_logs = SHARED_DATA / "flight_logs"
+    for given, needles in ((csv, ("is a CSV", "repair rewrites a damaged session")),
+                           (flight_logs / "test.BIN", ("DataFlash", "need no repair",
+                                                       "imucal import")),
+                           (flight_logs / "sample_log_small.ulg", ("PX4 ULog", "imucal import")),
+                           (SAMPLES / "README.md", ("not an MCAP session",))):
+        proc = run_cli("repair", given, "-o", out, check=False)
+        assert_one_line_error(proc, *needles)
+        assert "contract .csv" not in proc.stderr and not out.exists()

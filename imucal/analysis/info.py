@@ -36,6 +36,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         info = {"file": str(path), "format": fmt, "file_bytes": size,
                 "truncated": bool(damaged), "truncation": "; ".join(damaged), "config": None,
                 "channels": [], "has_truth": False, "poses": 0, "log": data.log_info,
+                "lost_messages": {},
                 "has_log_attitude": data.log_reference_q is not None, "notes": data.notes,
                 "mean_rate_hz": (data.n - 1) / data.duration_s if data.duration_s else None}
     elif path.suffix.lower() == ".mcap" or is_session_file(path):
@@ -58,7 +59,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         data = load_imu(path, units)
         info = {"file": str(path), "format": "contract CSV", "file_bytes": path.stat().st_size,
                 "truncated": False, "config": None, "channels": [], "has_truth": False,
-                "poses": 0}
+                "poses": 0, "lost_messages": {}}
     _add_data(info, data)
     return info
 
@@ -89,6 +90,7 @@ def _session_info(path: Path, session: Session) -> dict:
         # text lines carry no CRC: only their form and range were checked at capture
         "imported": session.metadata.get("imucal.import"),
         "repaired": session.metadata.get(REPAIR_METADATA),
+        "lost_messages": dict(session.lost_messages),
     }
 
 

@@ -51,7 +51,8 @@ def info_cmd(
         from imucal.session.reader import damage_message
 
         warn(damage_message(session.name, info["truncation"], info["samples"],
-                            info["recovered_bytes"], info["file_bytes"]))
+                            info["recovered_bytes"], info["file_bytes"],
+                            info.get("lost_messages")))
     if json_out:
         print_json(info)
         return
@@ -121,6 +122,12 @@ def info_cmd(
             rows.append(("repaired", f"from {repaired.get('file', '?')}: "
                          f"{repaired.get('problem', '')}; {repaired.get('dropped', '?')} "
                          "samples missing"))
+        if info.get("lost_messages"):
+            from imucal.session.reader import describe_lost
+
+            rows.append(("lost to damage", describe_lost(info["lost_messages"])
+                         + (" (before the repair)" if repaired and not info["truncated"]
+                            else "")))
         if info.get("source") == "serial-text":
             rows.append(("verified", "no: text lines carry no CRC; only their form and range "
                          "were checked"))

@@ -3,6 +3,7 @@ file was damaged (flipped bits): every undamaged chunk is kept, each one CRC-che
 
 from __future__ import annotations
 
+import json
 import warnings
 from pathlib import Path
 from typing import Annotated
@@ -11,6 +12,7 @@ import typer
 from rich.markup import escape
 
 from imucal.commands.common import console
+from imucal.errors import ImucalError
 
 
 def repair_cmd(
@@ -34,21 +36,58 @@ def repair_cmd(
 
     check_outputs({"-o": output}, [broken], sessions=True)
     refuse_existing("-o", output, force)
+    refuse_what_repair_does_not_take(broken)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         session = read_session(broken)
+    if session.truncated and session.samples == 0:
+        from imucal.io.load import no_samples_reason
+
+        raise ImucalError(no_samples_reason(
+            session, broken, "so there is nothing to repair (nothing was written)"))
     with atomic_output(output) as tmp:
         write_session(tmp, session, extra_metadata=repair_metadata(session, broken.name))
     name, out = escape(broken.name), escape(str(output))
     if session.truncated:
+        from imucal.session.reader import describe_lost
+
         problem = escape(truncation_reason(session))
+        lost = describe_lost(session.lost_messages)
         console.print(
             f"[yellow]repaired[/] {name}: {problem}. Recovered {session.samples:,} "
-            f"samples ({session.recovered_bytes:,} of {session.file_bytes:,} bytes); wrote {out}"
-        )
+            f"samples ({session.recovered_bytes:,} of {session.file_bytes:,} bytes)"
+            f"{'; lost ' + escape(lost) + ' (recorded in the copy)' if lost else ''}; "
+            f"wrote {out}")
     else:
         console.print(f"[green]{name} was complete[/]; wrote an identical session to "
                       f"{out} ({session.samples:,} samples)")
+
+
+def refuse_what_repair_does_not_take(path: Path) -> None:
+    """Repair rewrites a damaged session .mcap: anything else gets a one-line error that says
+    what the file is and what to do with it (before it is read)."""
+    from imucal.io.load import is_session_file
+    from imucal.io.output import csv_table_kind
+    from imucal.logs import log_kind
+
+    if not path.exists() or (path.is_dir() and log_kind(path) is None):
+        return  # the session reader names these
+    kind = log_kind(path)
+    if kind is not None and not (kind == "rosbag" and is_session_file(path)):
+        what = {"ulog": "a PX4 ULog", "dataflash": "an ArduPilot DataFlash log",
+                "rosbag": "a ROS bag"}[kind]
+        raise ImucalError(
+            f"{path.name} is {what}: flight logs need no repair (every command reads a damaged "
+            f"log as far as it is sound and says what it skipped); `imucal import {path.name} "
+            "-o SESSION.mcap` makes a session of it")
+    if is_session_file(path):
+        return
+    if csv_table_kind(path) is not None or path.suffix.lower() == ".csv":
+        raise ImucalError(f"{path.name} is a CSV: imucal repair rewrites a damaged session "
+                          ".mcap; a CSV is read as it is (fix or remove a bad row by hand)")
+    raise ImucalError(f"{path.name}: not an MCAP session (neither its first nor its last bytes "
+                      "are MCAP's magic): imucal repair rewrites a damaged session .mcap, and "
+                      "this file is not one")
 
 
 def repair_metadata(session, name: str) -> dict[str, dict[str, str]]:
@@ -69,7 +108,8 @@ def repair_metadata(session, name: str) -> dict[str, dict[str, str]]:
             "samples": str(session.samples), "dropped": str(session.dropped),
             "lost_before": str(session.lost_before), "lost_after": str(session.lost_after),
             "recovered_bytes": str(session.recovered_bytes),
-            "file_bytes": str(session.file_bytes), "by": f"imucal {__version__}"}
+            "file_bytes": str(session.file_bytes),
+            "lost_messages": json.dumps(session.lost_messages), "by": f"imucal {__version__}"}
     return out
 
 

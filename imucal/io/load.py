@@ -92,7 +92,8 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
     return plausible_csv(_enough(read_imu_csv(path, units), path), path, units), None
 
 
-def no_samples_reason(session: Session, path: Path) -> str:
+def no_samples_reason(session: Session, path: Path,
+                      consequence: str = "so nothing can be analysed") -> str:
     """Why a session yields no samples: the damage that took them when the reader found any
     (the warning alone is not printed by a command that stops at this error)."""
     if session.truncated:
@@ -101,7 +102,7 @@ def no_samples_reason(session: Session, path: Path) -> str:
         lost = (f"all {session.dropped:,} samples were in damaged chunks" if session.dropped
                 else "every chunk of samples is damaged or missing")
         return (f"{path.name}: {truncation_reason(session)}: no sample could be recovered "
-                f"({lost}), so nothing can be analysed")
+                f"({lost}), {consequence}")
     return f"{path.name}: the session holds no samples"
 
 

@@ -126,6 +126,10 @@ class Session:
     repair left out there): the counter cannot show them."""
     lost_after: int = 0
     """Samples known to be missing after the last one (as ``lost_before``)."""
+    lost_messages: dict[str, int] = field(default_factory=dict)
+    """Messages lost to damage, per topic (samples, ground truth, pose annotations; only
+    topics that lost any): the summary's count minus those read, or the gaps in the
+    channel's sequence numbers, plus what a repair of this file recorded it left out."""
 
     @property
     def samples(self) -> int:

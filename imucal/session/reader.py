@@ -1022,18 +1022,33 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = True) ->
         warnings.warn(f"{path.name}: {'; '.join(reader.notes)}", ImucalWarning, stacklevel=2)
     if session.truncated and warn:
         warnings.warn(damage_message(path.name, truncation_reason(session), session.samples,
-                                     session.recovered_bytes, session.file_bytes),
+                                     session.recovered_bytes, session.file_bytes,
+                                     session.lost_messages),
                       ImucalWarning, stacklevel=2)
     return session
 
 
 def damage_message(name: str, reason: str, samples: int, recovered_bytes: int,
-                   file_bytes: int) -> str:
-    """The one line that says a session is damaged or cut short, what was recovered, and the
-    fix (every command's warning, ``info``'s and a ``batch`` failure's)."""
+                   file_bytes: int, lost: dict[str, int] | None = None) -> str:
+    """The one line that says a session is damaged or cut short, what was recovered, what was
+    lost per channel (``lost``: topic → messages, :func:`describe_lost`), and the fix (every
+    command's warning, ``info``'s and a ``batch`` failure's)."""
+    lost_words = describe_lost(lost or {})
     return (f"{name}: {reason}; recovered {samples:,} samples ({recovered_bytes:,} of "
-            f"{file_bytes:,} bytes). `imucal repair {name} -o FIXED.mcap` writes a complete "
-            "file.")
+            f"{file_bytes:,} bytes){'; lost ' + lost_words if lost_words else ''}. "
+            f"`imucal repair {name} -o FIXED.mcap` writes a complete file.")
+
+
+LOST_WORDS = {ss.SAMPLE_TOPIC: "samples", ss.TRUTH_TOPIC: "ground-truth messages",
+              ss.POSE_TOPIC: "pose annotations"}
+"""What a lost message of each channel is, for people."""
+
+
+def describe_lost(lost: dict[str, int]) -> str:
+    """"2,048 samples and 2,048 ground-truth messages" ("" when nothing was lost)."""
+    parts = [f"{n:,} {LOST_WORDS.get(topic, f'messages on {topic}')}"
+             for topic, n in lost.items() if n > 0]
+    return " and ".join(parts) if len(parts) < 3 else ", ".join(parts[:-1]) + " and " + parts[-1]
 
 
 def truncation_reason(session: Session) -> str:
@@ -1103,6 +1118,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     config = _config(r, path)
     metadata = dict(r.metadata)
     lost_before, lost_after = _lost_at_edges(r, sample_ids[0], metadata)
+    lost_messages = _lost_messages(r, metadata)
     channels = []
     for c in sorted(r.channels.values(), key=lambda c: c.id):
         schema = r.schemas.get(c.schema_id)
@@ -1132,7 +1148,50 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         compression=",".join(sorted(r.compressions)),
         lost_before=lost_before,
         lost_after=lost_after,
+        lost_messages=lost_messages,
     )
+
+
+def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]]) -> dict[str, int]:
+    """Messages lost to the damage, per topic of imucal's own channels (samples, truth, poses;
+    in :data:`LOST_WORDS` order): the verified summary's count minus the messages read, or —
+    without one — the messages missing from the kept sequence numbers (imucal's writer numbers
+    a channel's messages from 0; after the last kept one nothing can be known); plus the
+    ``lost_messages`` a repair of this file recorded (docs/session-format.md)."""
+    lost: dict[str, int] = {}
+    rep = metadata.get(ss.REPAIR_METADATA, {})
+    if "lost_messages" in rep:
+        try:
+            recorded = json.loads(rep["lost_messages"])
+            if not isinstance(recorded, dict):
+                raise ValueError
+            for topic, n in recorded.items():
+                lost[str(topic)] = lost.get(str(topic), 0) + max(0, int(n))
+        except (ValueError, TypeError):
+            r.notes.append(f"the {ss.REPAIR_METADATA} record's lost_messages is damaged: "
+                           "ignored")
+    if r.truncated:
+        for cid, c in r.channels.items():
+            if c.topic not in LOST_WORDS:
+                continue
+            if cid in r.fixed:
+                sink = r.fixed[cid][1]
+                n, first, last = sink.n, sink.first_seq, sink.last_seq
+            elif c.topic == ss.POSE_TOPIC:
+                n, first, last = len(r.poses), None, None
+            else:
+                continue
+            if r.counts_verified and cid in r.capacity:
+                missing = max(0, r.capacity[cid] - n)
+            elif first is not None and last is not None and last - first + 1 >= n:
+                missing = first + (last - first + 1 - n)
+            else:
+                continue
+            if missing:
+                lost[c.topic] = lost.get(c.topic, 0) + missing
+    order = list(LOST_WORDS)
+    return dict(sorted(lost.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order
+                                                      else len(order), kv[0])))
 
 
 def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]]) -> tuple[int, int]:
