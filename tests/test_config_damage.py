@@ -3,9 +3,12 @@ record sits outside the CRC-checked chunks, so only the counts can tell (io/load
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from conftest import ROOT, SHARED_DATA, run_cli
 
+from imucal.errors import ImucalWarning
 from imucal.io.load import config_doubt, dead_sensor_doubt
 from imucal.session.reader import read_session
 from imucal.sim.scenarios import SCENARIOS
@@ -60,3 +63,30 @@ def test_no_doubt_about_imported_flight_logs(tmp_path, log):
     run_cli("import", LOGS / log, "-o", out)
     session = read_session(out)
     assert config_doubt(session) is None and dead_sensor_doubt(session) is None
+
+
+def _with_dlpf(tmp_path, new: bytes):
+    data = bytearray((SAMPLES / "static.mcap").read_bytes())
+    key = b"dlpf_cfg\x01\x00\x00\x00"  # the string map's key, then the value's length 1
+    at = data.index(key) + len(key)
+    data[at : at + 1] = new
+    path = tmp_path / f"d{new.decode()}.mcap"
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_a_damaged_dlpf_setting_is_warned_and_taken_as_unknown(tmp_path):
+    """Tester's F11: dlpf_cfg = 9 was shown, reported and written to the Kalibr file unwarned."""
+    assert read_session(SAMPLES / "static.mcap").config.dlpf_cfg == 3
+    bad = _with_dlpf(tmp_path, b"9")
+    with pytest.warns(ImucalWarning, match="dlpf_cfg = '9'"):
+        assert read_session(bad).config.dlpf_cfg == -1
+    info = run_cli("info", bad)
+    assert "dlpf_cfg = '9'" in info.stderr and "DLPF_CFG unknown" in info.stdout
+    kalibr = tmp_path / "imu.yaml"
+    drift = run_cli("drift", bad, "--json", "--kalibr", kalibr)
+    out = json.loads(drift.stdout)
+    assert out["dlpf_cfg"] is None and any("dlpf_cfg = '9'" in w for w in out["warnings"])
+    assert "DLPF_CFG" not in kalibr.read_text()
+    ok = _with_dlpf(tmp_path, b"6")  # every setting of the chip reads without a word
+    assert "dlpf_cfg" not in run_cli("info", ok).stderr

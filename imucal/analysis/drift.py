@@ -280,6 +280,7 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
                             "steady measurement")
     tau_min = 0.0
     dlpf = data.config.dlpf_cfg if data.config else None
+    dlpf = dlpf if dlpf in mpu6050.DLPF_TABLE else None  # unknown (imported, damaged): null
     if dlpf in mpu6050.DLPF_TABLE:
         tau_min = 1.0 / min(mpu6050.DLPF_TABLE[dlpf][0], mpu6050.DLPF_TABLE[dlpf][2])
     n_long = max(s.stop - s.start for s in segs)

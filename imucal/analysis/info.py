@@ -91,6 +91,7 @@ def _session_info(path: Path, session: Session) -> dict:
         "imported": session.metadata.get("imucal.import"),
         "repaired": session.metadata.get(REPAIR_METADATA),
         "lost_messages": dict(session.lost_messages),
+        "notes": list(session.notes),
     }
 
 

@@ -53,6 +53,9 @@ def info_cmd(
         warn(damage_message(session.name, info["truncation"], info["samples"],
                             info["recovered_bytes"], info["file_bytes"],
                             info.get("lost_messages")))
+    if info.get("log") is None:
+        for note in info.get("notes") or []:  # a session's damaged metadata values
+            warn(f"{session.name}: {note}")
     if json_out:
         print_json(info)
         return
@@ -85,7 +88,8 @@ def info_cmd(
     if cfg:
         rows += [
             ("ranges", f"±{cfg['accel_range_g']} g, ±{cfg['gyro_range_dps']} deg/s"),
-            ("DLPF / divider", f"DLPF_CFG {cfg['dlpf_cfg']}, SMPLRT_DIV {cfg['smplrt_div']}"),
+            ("DLPF / divider", f"DLPF_CFG {_known(cfg['dlpf_cfg'])}, "
+             f"SMPLRT_DIV {_known(cfg['smplrt_div'])}"),
             ("device", f"{cfg['device']} at I2C {hex(cfg['i2c_address'])}"),
             ("firmware", cfg["firmware_version"] or "-"),
             ("host / start", f"{cfg['host'] or '-'} / {cfg['start_time'] or '-'}"),
@@ -136,6 +140,11 @@ def info_cmd(
     console.print(t)
     if log is not None:
         _print_sources(log)
+
+
+def _known(setting: int) -> str:
+    """A register setting, or "unknown" (-1: an imported log's, a damaged record's)."""
+    return "unknown" if setting < 0 else str(setting)
 
 
 def _print_sources(log: dict) -> None:

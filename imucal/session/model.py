@@ -130,6 +130,9 @@ class Session:
     """Messages lost to damage, per topic (samples, ground truth, pose annotations; only
     topics that lost any): the summary's count minus those read, or the gaps in the
     channel's sequence numbers, plus what a repair of this file recorded it left out."""
+    notes: list[str] = field(default_factory=list)
+    """What the reader found wrong besides lost data (a damaged metadata value it did not use,
+    a damaged pose annotation it skipped): the reader warns them, ``imucal info`` prints them."""
 
     @property
     def samples(self) -> int:

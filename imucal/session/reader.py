@@ -1072,7 +1072,20 @@ def _config(r: _Reader, path: Path) -> SensorConfig:
                 f"{path.name}: its configuration says {key} = {values[key]!r}, not one of "
                 f"{', '.join(map(str, allowed))}: the metadata record is damaged, so the raw "
                 "counts cannot be converted")
+    dlpf = values.get("dlpf_cfg")
+    known = {str(d) for d in (*mpu6050.DLPF_TABLE, UNKNOWN_DLPF)}
+    if dlpf is not None and dlpf.strip() not in known:  # the counts convert without it: read on
+        r.notes.append(
+            f"its configuration says dlpf_cfg = {dlpf!r}, not one of 0–6 (DLPF_CFG; 7 is "
+            "reserved): the metadata record is damaged, so the DLPF is taken as unknown "
+            "(drift's stillness check then assumes DLPF 0, the widest)")
+        cfg.dlpf_cfg = UNKNOWN_DLPF
     return cfg
+
+
+UNKNOWN_DLPF = -1
+"""``SensorConfig.dlpf_cfg`` when the DLPF setting is not known (an imported flight log's, or
+a damaged metadata record's)."""
 
 
 def _truth_params(r: _Reader) -> dict | None:
@@ -1149,6 +1162,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         lost_before=lost_before,
         lost_after=lost_after,
         lost_messages=lost_messages,
+        notes=r.notes,
     )
 
 
