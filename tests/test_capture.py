@@ -434,3 +434,17 @@ def test_sigterm_stops_cleanly_with_a_valid_file(tmp_path):
     s = read_session(out)
     assert not s.truncated and 20 < s.samples < 6000
     assert not os.path.exists(str(out) + ".tmp")
+
+
+@pytest.mark.parametrize("speed", ["1000", "20"])
+def test_duration_is_the_recording_s_own_time_whatever_the_speed(tmp_path, speed):
+    """Tester's F10: --duration 5 --speed 100 recorded 980 samples (9.8 s), a different count
+    each run: a source's read at high speed returns many seconds of samples at once."""
+    out = tmp_path / "d.mcap"
+    proc = run_cli("capture", "--source", "sim", "--scenario", "static", "--rate", "100",
+                   "--duration", "3", "--speed", speed, "-o", out)
+    assert "duration reached" in proc.stdout
+    s = read_session(out)
+    assert s.samples == 300 and s.dropped == 0
+    span_s = (int(s.device_time_us[-1]) - int(s.device_time_us[0])) * 1e-6
+    assert 2.9 < span_s < 3.0

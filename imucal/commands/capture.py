@@ -53,8 +53,9 @@ def capture_cmd(
     accel_range: Annotated[int, typer.Option(help="±g: 2, 4, 8, 16.")] = 2,
     gyro_range: Annotated[int, typer.Option(help="±deg/s: 250, 500, 1000, 2000.")] = 250,
     dlpf: Annotated[int, typer.Option(help="DLPF_CFG 0..6.")] = 3,
-    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds.",
-                                                   show_default=False)] = None,
+    duration: Annotated[float | None, typer.Option(
+        help="Record this many seconds of samples on the device's clock (the recording's own "
+        "time: duration × rate samples, whatever --speed).", show_default=False)] = None,
     bus: Annotated[int, typer.Option(help="I2C bus number (i2c source).")] = 1,
     address: Annotated[str, typer.Option(help="I2C address of the MPU-6050 (AD0 low: 0x68, "
                                          "high: 0x69).")] = "0x68",
@@ -285,7 +286,8 @@ def _record_live(cap, src, output, duration, stop, ros_imu: bool = False,
     def table(s):
         t = Table(show_header=False, box=None)
         t.add_row("recording", escape(str(output)))
-        t.add_row("elapsed", f"{s.elapsed_s:.1f} s" + (f" / {duration:g} s" if duration else ""))
+        t.add_row("recorded", f"{s.device_s:.1f} s" + (f" / {duration:g} s" if duration else "")
+                  + f" (elapsed {s.elapsed_s:.1f} s)")
         if duration:
             frac = min(1.0, s.device_s / duration)
             t.add_row("progress", "[cyan]" + "█" * int(30 * frac) + "[/]" + "░" *

@@ -209,12 +209,18 @@ def record(source, path: Path, duration: float | None = None,
             except DeviceGone as exc:
                 rec.stats.ended_by = f"device gone: {exc}"
                 break
+            reached = False
+            if ch is not None and duration is not None:
+                ch, reached = within_duration(ch, rec.first_dev, duration)
             if ch is not None:
                 rec.add(ch)
             else:
                 rec.stats.elapsed_s = time.monotonic() - rec.t0
             if on_update is not None:
                 on_update(rec.stats)
+            if reached:
+                rec.stats.ended_by = "duration"
+                break
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
     finally:
@@ -222,6 +228,23 @@ def record(source, path: Path, duration: float | None = None,
         source.close()
         rec.close()
     return rec.stats
+
+
+def within_duration(ch: Chunk, first_dev_us: int | None, duration_s: float,
+                    ) -> tuple[Chunk, bool]:
+    """The part of a chunk inside the recording's first ``duration_s`` seconds on the device's
+    clock (samples at device time t − t₀ < duration_s, t₀ the first sample's: exactly
+    duration × rate samples, whatever --speed or the size of the chunk the source returned),
+    and whether a sample at or past the end was seen (the recording is complete)."""
+    if len(ch.raw) == 0:
+        return ch, False
+    t0 = int(ch.device_time_us[0]) if first_dev_us is None else first_dev_us
+    inside = (ch.device_time_us.astype(np.int64) - t0) < duration_s * 1e6
+    if inside.all():
+        return ch, False
+    k = int(np.argmin(inside))  # device time only grows: the first sample past the end
+    return Chunk(ch.raw[:k], ch.counter[:k], ch.device_time_us[:k], ch.log_time_ns[:k],
+                 ch.events), True
 
 
 def _drain(source, rec: Recorder) -> None:
