@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import SHARED_DATA, assert_one_line_error, run_cli
+from conftest import ROOT, SHARED_DATA, assert_one_line_error, run_cli
 
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
@@ -499,3 +499,32 @@ def test_block_variance_equals_the_sliding_variance_at_block_centres():
     x[2000:2100] += rng.normal(0, 5, (100, 3))
     v, c = si.block_variance_norm(x, 101)
     assert np.allclose(v, si.variance_norm(x, 101)[c], rtol=1e-9)
+
+
+SAMPLE_LOGS = ROOT / "sample_logs"
+
+
+@pytest.mark.parametrize("annotations", [True, False])
+def test_samples_per_pose_longer_than_the_holds_is_named_as_the_cause(annotations):
+    """Tester's F21: --samples-per-pose 100000 said "found 0 still pose(s)" and advised
+    recording more poses, not a word about the option that left all 26 out."""
+    from imucal.analysis.calibrate import detect_intervals, resolve_gravity
+
+    data = load_imu(SAMPLE_LOGS / "multi_position.mcap")
+    settings = CalibrationSettings(use_annotations=annotations)
+    ivs = detect_intervals(data, settings, resolve_gravity(settings)[0]).intervals
+    lengths = sorted(iv.samples for iv in ivs)
+    # annotated holds are fixed: one more than the second longest keeps one pose; the
+    # detector's grow with its threshold, so beyond the recording leaves none for it
+    n = lengths[-2] + 1 if annotations else data.n + 1
+    extra = () if annotations else ("--no-annotations",)
+    proc = run_cli("calibrate", SAMPLE_LOGS / "multi_position.mcap", "--samples-per-pose", n,
+                   *extra, check=False)
+    short = sum(k < n for k in lengths)
+    assert_one_line_error(proc, f"--samples-per-pose {n} left out {short} of the {len(ivs)} "
+                          f"still intervals", f"they hold {lengths[0]:,} to {lengths[-1]:,}",
+                          f"--samples-per-pose {lengths[0]} or less")
+    assert proc.returncode == 2
+    ok = run_cli("calibrate", SAMPLE_LOGS / "multi_position.mcap", "--samples-per-pose",
+                 lengths[0], *extra, "--json")  # every interval kept
+    assert json.loads(ok.stdout)["poses"] == len(ivs)

@@ -375,7 +375,43 @@ def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION
               ) -> CalibrationResult:
     """Calibrate accelerometer and gyro from a session with still poses (SI units in)."""
     with plain_below(PLAIN_ROWS):
-        return _calibrate(data, settings)
+        try:
+            return _calibrate(data, settings)
+        except ImucalError as exc:
+            if not (settings.samples_per_pose and _POSE_COUNT_ERROR in str(exc)):
+                raise
+            cause = _samples_per_pose_cause(data, settings)
+            if cause is None:
+                raise
+            raise ImucalError(f"{cause} (with it: {exc})") from None
+
+
+_POSE_COUNT_ERROR = "still pose"
+"""The words of every refusal for too few (or missing) still poses, which --samples-per-pose
+may have caused (:func:`_samples_per_pose_cause`)."""
+
+
+def _samples_per_pose_cause(data: ImuData, settings: CalibrationSettings) -> str | None:
+    """When the still intervals found without --samples-per-pose N include some shorter than N
+    (which it leaves out, as imu_tk does): how many, and the longest, for the refusal."""
+    from dataclasses import replace
+
+    n = settings.samples_per_pose
+    if not n:
+        return None
+    try:
+        g, _ = resolve_gravity(settings)
+        ivs = detect_intervals(data, replace(settings, samples_per_pose=None), g).intervals
+    except ImucalError:
+        return None
+    short = [iv.samples for iv in ivs if iv.samples < n]
+    if not short:
+        return None
+    lengths = [iv.samples for iv in ivs]
+    return (f"--samples-per-pose {n} left out {len(short)} of the {len(ivs)} still intervals "
+            f"found (those shorter than {n:,} samples; they hold {min(lengths):,} to "
+            f"{max(lengths):,}): --samples-per-pose {min(lengths)} or less keeps them all, or "
+            "leave it out")
 
 
 def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResult:

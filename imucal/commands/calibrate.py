@@ -92,7 +92,8 @@ def calibrate_cmd(
         "residual per sample), per-sample (lowest residual per sample) or summed (lowest total "
         "cost, as imu_tk).")] = MultiplierSelection(DEFAULT_CALIBRATION.selection),
     samples_per_pose: Annotated[int | None, typer.Option(
-        help="Use only the first N samples of each still interval (imu_tk uses 100).")] = None,
+        help="Use only the first N samples of each still interval, and leave out intervals "
+        "shorter than N (as imu_tk does; it uses 100).")] = None,
     no_annotations: Annotated[bool, typer.Option(
         "--no-annotations", help="Ignore pose annotations; detect still intervals.")] = False,
     export: Annotated[CalibrationExport | None, typer.Option(
