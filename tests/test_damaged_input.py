@@ -91,11 +91,14 @@ def test_fuse_and_sweep_json_carry_the_input_warnings(tmp_path):
     path = _crc_damaged(tmp_path)
     for args in (("fuse", path, "--json"), ("sweep", path, "--json")):
         warnings = json.loads(run_cli(*args).stdout)["warnings"]
-        assert len(warnings) == 1 and "damaged" in warnings[0] and "imucal repair" in warnings[0]
+        assert "damaged" in warnings[0] and "imucal repair" in warnings[0], warnings  # first
+        assert "lost 2,048 ground-truth messages" in warnings[0]  # the chunk held truth
+        # which the session's own truth then says (load_reference's coverage warning)
+        assert len(warnings) == 2 and "ground truth covers 65.9 %" in warnings[1], warnings
     # a flight log's damage too: what stderr said, --json says
     proc = run_cli("fuse", FLIGHT / "test.BIN", "--json")
     warnings = json.loads(proc.stdout)["warnings"]
-    assert warnings and all(w.startswith("test.BIN: ") and w in proc.stderr for w in warnings)
+    assert warnings[0].startswith("test.BIN: ") and all(w in proc.stderr for w in warnings)
 
 
 @pytest.mark.parametrize("args", [
