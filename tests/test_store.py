@@ -304,7 +304,14 @@ def test_planned_path_equals_general_path(tmp_path, monkeypatch, compression):
             w.write_samples(raw[s], counter[s], dev[s], log[s])
             w.write_truth(counter[s], q[s], q[s, :3], log[s])
             w.write_pose(Pose(a // 9999, a, a + 100, "z up"), int(log[a]))
+    from imucal.session import reader as rd
+
+    taken = []
+    planned = rd._Reader.process_planned
+    monkeypatch.setattr(rd._Reader, "process_planned",
+                        lambda self, *a: taken.append(planned(self, *a)) or taken[-1])
     (fast, fast_warn), (general, general_warn) = _read_both(path, monkeypatch)
+    assert taken == [True]  # imucal's own layout is read by the planned path
     assert not fast.truncated and not fast_warn and not general_warn
     assert_same_session(fast, general)
     assert np.array_equal(fast.raw, raw) and np.array_equal(fast.truth.q, q)

@@ -638,6 +638,13 @@ class _Reader:
         read_size = max((c.length for c in plan if c.cid is not None), default=0)
 
         def work() -> None:
+            try:
+                chunks()
+            except BaseException:  # a bug, not damage: the other workers stop at once
+                stop.set()
+                raise
+
+        def chunks() -> None:
             buf, raw = np.empty(largest, np.uint8), np.empty(read_size, np.uint8)
             while not stop.is_set() and (i := next(taken)) < len(plan):
                 c = plan[i]
