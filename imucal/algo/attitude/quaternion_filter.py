@@ -295,31 +295,41 @@ def _gate_d2(P, gate_var, rg, b, S, Si):
 
 
 @njit(cache=True, nogil=True)
-def _kalman_update(P, H, th, e, w, x, S, Si, PHt, K):
+def _kalman_update(P, H, th, e, w, x, S, Si, PHt, K, ns):
     """In place, for the state x = (b, c) (6) whose bias is b + c·th: with the measurement
     matrix H (3×3, of the bias) it is H6 = [H, th·H]; K = P·H6ᵀ·(H6·P·H6ᵀ + diag w)⁻¹,
-    x += K·e, P ← sym(P − K·H6·P) (S, Si: scratch 3×3; PHt, K: scratch 6×3)."""
-    for i in range(6):
-        for j in range(3):
-            acc = 0.0
-            for m in range(3):
-                acc += (P[i, m] + th * P[i, 3 + m]) * H[j, m]
-            PHt[i, j] = acc
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for m in range(3):
-                acc += H[i, m] * (PHt[m, j] + th * PHt[3 + m, j])
-            S[i, j] = acc
-        S[i, i] += w[i]
+    x += K·e, P ← sym(P − K·H6·P) (S, Si: scratch 3×3; PHt, K: scratch 6×3). ``ns`` 3: only
+    b's rows, exact when th = 0 and b and c are uncorrelated (then K's rows for c are 0)."""
+    if ns == 3:  # th = 0: H6 = [H, 0]
+        for i in range(3):
+            for j in range(3):
+                PHt[i, j] = P[i, 0] * H[j, 0] + P[i, 1] * H[j, 1] + P[i, 2] * H[j, 2]
+        for i in range(3):
+            for j in range(3):
+                S[i, j] = H[i, 0] * PHt[0, j] + H[i, 1] * PHt[1, j] + H[i, 2] * PHt[2, j]
+            S[i, i] += w[i]
+    else:
+        for i in range(6):
+            for j in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += (P[i, m] + th * P[i, 3 + m]) * H[j, m]
+                PHt[i, j] = acc
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += H[i, m] * (PHt[m, j] + th * PHt[3 + m, j])
+                S[i, j] = acc
+            S[i, i] += w[i]
     _inv3(S, Si)
-    for i in range(6):
+    for i in range(ns):
         for j in range(3):
             K[i, j] = PHt[i, 0] * Si[0, j] + PHt[i, 1] * Si[1, j] + PHt[i, 2] * Si[2, j]
-    for i in range(6):
+    for i in range(ns):
         x[i] += K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
-    for i in range(6):  # K·H6·P = K·PHtᵀ (P symmetric)
-        for j in range(i, 6):
+    for i in range(ns):  # K·H6·P = K·PHtᵀ (P symmetric)
+        for j in range(i, ns):
             v = 0.5 * (P[i, j] + P[j, i]) - 0.5 * (
                 K[i, 0] * PHt[j, 0] + K[i, 1] * PHt[j, 1] + K[i, 2] * PHt[j, 2]
                 + K[j, 0] * PHt[i, 0] + K[j, 1] * PHt[i, 1] + K[j, 2] * PHt[i, 2])
@@ -328,10 +338,9 @@ def _kalman_update(P, H, th, e, w, x, S, Si, PHt, K):
 
 
 @njit(cache=True, nogil=True)
-def _bias_now(x, P, th, b, Pb):
-    """The bias b = x[:3] + x[3:]·th and its covariance Pb (3×3) from the state (x, P)."""
+def _bias_cov(P, th, Pb):
+    """Pb (3×3) ← the covariance of the bias b + c·th from the state's P (6×6)."""
     for i in range(3):
-        b[i] = x[i] + x[3 + i] * th
         for j in range(3):
             Pb[i, j] = P[i, j] + th * (P[i, 3 + j] + P[3 + i, j]) + th * th * P[3 + i, 3 + j]
 
@@ -429,14 +438,17 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
     m = N_LP
     gw, gx, gy, gz = state[_QG], state[_QG + 1], state[_QG + 2], state[_QG + 3]
     cw, cx, cy, cz = state[_QC], state[_QC + 1], state[_QC + 2], state[_QC + 3]
-    b = np.empty(3)  # the bias now, b + c·θ, and its covariance
+    b = np.empty(3)  # the bias now, b + c·θ, and its covariance (for the rest gate)
     Pb = np.empty((3, 3))
     x = np.empty(6)
     P = np.empty((6, 6))
+    coupled = False  # b and c correlated (once θ ≠ 0): the update needs c's rows too
     for i in range(6):
         x[i] = state[_BS + i]
         for j in range(6):
             P[i, j] = state[_PS + 6 * i + j]
+            if (i < 3) != (j < 3) and P[i, j] != 0.0:
+                coupled = True
     s1 = np.empty(m)
     s2 = np.empty(m)
     y = np.empty(m)
@@ -494,10 +506,12 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         else:
             dt = t[0] - t_prev
         th = theta[k]
+        if th != 0.0:
+            coupled = True
         if use_fixed:
             b[0], b[1], b[2] = fixed_bias[k, 0], fixed_bias[k, 1], fixed_bias[k, 2]
         else:
-            _bias_now(x, P, th, b, Pb)
+            b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, x[2] + x[5] * th
         # --- rest detection
         al = dt / (coef[_REST_TAU] + dt) if coef[_REST_TAU] > 0 else 1.0
         als = dt / (coef[_REST_SHORT] + dt) if coef[_REST_SHORT] > 0 else 1.0
@@ -520,6 +534,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
             # still, not turning (whatever the rest gate says): gravity's norm
             g_ref = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         if steady and estimate:  # χ² gate: the rest rate must be the bias, not a slow turn
+            _bias_cov(P, th, Pb)
             d2 = _gate_d2(Pb, coef[_GATE_VAR], rg, b, S, Si)
             steady = d2 < coef[_GATE2]
         rest_time = rest_time + dt if steady else 0.0
@@ -561,7 +576,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     x[i] = snapb[i]
                     for j in range(6):
                         P[i, j] = snapp[6 * i + j]
-                _bias_now(x, P, th, b, Pb)
+                b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, x[2] + x[5] * th
         if was and not disturbed:
             settle_time = 0.0
         else:
@@ -647,8 +662,8 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     e[i] = clip if clip < ei else ei
                 update = True
             if update:  # K = P·H6ᵀ·(H6·P·H6ᵀ + W)⁻¹, x += K·e, P −= K·H6·P
-                _kalman_update(P, H, th, e, w, x, S, Si, PHt, K)
-                _bias_now(x, P, th, b, Pb)
+                _kalman_update(P, H, th, e, w, x, S, Si, PHt, K, 6 if coupled else 3)
+                b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, x[2] + x[5] * th
         ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
         if estimate and 0.0 < dist_time < coef[_DIST_MIN]:  # a turn pending: as before it
