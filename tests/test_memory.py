@@ -205,3 +205,28 @@ def test_dilate_equals_binary_dilation(n, r):
         mask = rng.random(n) < density
         want = binary_dilation(mask, np.ones(2 * r + 1, bool))
         assert np.array_equal(dilate(mask, r), want)
+
+
+@pytest.mark.parametrize("n", [5, 65537, 200_001])
+def test_compensation_in_place_equals_whole_arrays(n):
+    """compensation(gyro, …, bias=b): the correction applied a block at a time into the gyro
+    channel's attitude is the whole-array Exp(F·ε) ⊗ q_g of gyro − b, to the bit."""
+    from scipy import signal
+
+    from imucal.algo.attitude import kernels
+    from imucal.algo.attitude.compensation import compensation, filter_coefficients
+    from imucal.algo.attitude.gyro_integration import strapdown
+    from imucal.algo.attitude.tilt import initial_attitude
+
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.0009, 0.0011, n))
+    g = rng.normal(0, 0.3, (n, 3))
+    a = np.array([0.5, -0.3, 9.8]) + rng.normal(0, 0.5, (n, 3))
+    b = np.array([0.011, -0.019, 0.031])
+    q_g = strapdown(g - b, t, initial_attitude(a, 1000.0))
+    eps = kernels.tilt_error(q_g, a)
+    fb, fa = filter_coefficients(3, 2.0, float(np.median(np.diff(t))))
+    corr, _ = signal.lfilter(fb, fa, eps, axis=0, zi=signal.lfilter_zi(fb, fa)[:, None] * eps[0])
+    want = kernels.world_correct(np.ascontiguousarray(corr), q_g)
+    assert np.array_equal(compensation(g, a, t, 1000.0, 3, 2.0, bias=b), want)
+    assert np.array_equal(compensation(g - b, a, t, 1000.0, 3, 2.0), want)

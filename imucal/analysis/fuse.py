@@ -298,9 +298,11 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
     warnings: list[str] = []
     if isinstance(s, CompensationFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
-        f = compensation if s.form == "vector" else compensation_euler
-        return FuseResult("compensation", f(g - b, a, t, fs, s.order, s.time_constant_s), None,
-                          notes, warnings=warnings)
+        if s.form == "vector":  # gyro − b only for its strapdown (memory, issue 19 item 5)
+            q = compensation(g, a, t, fs, s.order, s.time_constant_s, bias=b)
+        else:
+            q = compensation_euler(g - b, a, t, fs, s.order, s.time_constant_s)
+        return FuseResult("compensation", q, None, notes, warnings=warnings)
     if isinstance(s, QuaternionFuse):
         b0, b0_sigma = _alignment_bias(data, notes)
         r = run_quaternion_filter(g, a, t, initial_attitude(a, fs),

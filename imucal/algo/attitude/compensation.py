@@ -71,15 +71,20 @@ def compensation_euler(gyro, accel, t, rate_hz: float, order: int = 3,
 
 
 def compensation(gyro, accel, t, rate_hz: float, order: int = 3,
-                 time_constant: float = 2.0) -> np.ndarray:
+                 time_constant: float = 2.0, bias=None) -> np.ndarray:
     """Attitude (N×4) by the compensation scheme applied to the tilt error vector.
 
     The gyro channel is the strapdown attitude q_g; the accelerometer's vertical, seen in the
     gyro channel's world frame, differs from z by the small rotation ε (the x_acc − x_gyro of
     the scheme, a 2-vector of world-frame tilt angles). Each component goes through F(p) and
     the result corrects the gyro channel: q̂ = Exp(F·ε) ⊗ q_g. For small tilts this is the
-    thesis' per-angle scheme; written on the vector it holds at any attitude."""
-    q_g = strapdown(gyro, t, initial_attitude(accel, rate_hz))
+    thesis' per-angle scheme; written on the vector it holds at any attitude.
+
+    ``bias`` (3, rad/s): the attitude of ``gyro − bias``, the difference formed only for the
+    strapdown and freed with it; the error vector goes once it is filtered, and the correction
+    is applied in place (memory, issue 19 item 5: the same values)."""
+    q_g = strapdown(gyro if bias is None else gyro - np.asarray(bias, float), t,
+                    initial_attitude(accel, rate_hz))
     eps = kernels.tilt_error(q_g, np.ascontiguousarray(accel, float))
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / rate_hz
     b, a = filter_coefficients(order, time_constant, dt)
@@ -87,4 +92,10 @@ def compensation(gyro, accel, t, rate_hz: float, order: int = 3,
 
     zi = signal.lfilter_zi(b, a)[:, None] * eps[0][None, :]
     corr, _ = signal.lfilter(b, a, eps, axis=0, zi=zi)
-    return kernels.world_correct(np.ascontiguousarray(corr), q_g)
+    del eps
+    # Exp(F·ε) ⊗ q_g into q_g a block of rows at a time: every row is its own, so this is the
+    # whole-array result without a second N×4 array
+    for a in range(0, len(q_g), quat.BLOCK):
+        q_g[a:a + quat.BLOCK] = kernels.world_correct(
+            np.ascontiguousarray(corr[a:a + quat.BLOCK]), q_g[a:a + quat.BLOCK])
+    return q_g
