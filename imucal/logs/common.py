@@ -144,6 +144,30 @@ class LostSource:
         return f"{self.label}{held} cannot be read: {self.reason}"
 
 
+def _name_bytes(name: str) -> bytes:
+    """A name's bytes (pymavlink writes a byte it cannot decode as a ``\\xNN`` escape)."""
+    if "\\x" in name:
+        try:
+            return name.encode("latin-1").decode("unicode_escape").encode("latin-1")
+        except (UnicodeError, ValueError):
+            pass
+    return name.encode("latin-1", "replace")
+
+
+def one_bit_apart(a: str, b: str) -> bool:
+    """Two names that differ in exactly one bit (NUL-padded to the longer: a flipped bit in a
+    fixed-width name field); such a name in a definition is a damaged name."""
+    x, y = _name_bytes(a), _name_bytes(b)
+    n = max(len(x), len(y))
+    diff = [p ^ q for p, q in zip(x.ljust(n, b"\0"), y.ljust(n, b"\0"), strict=True) if p != q]
+    return len(diff) == 1 and diff[0] & (diff[0] - 1) == 0
+
+
+def near_name(want: str, names) -> str | None:
+    """The first of ``names`` one bit from ``want`` (a damaged spelling of it), or None."""
+    return next((n for n in names if one_bit_apart(want, n)), None)
+
+
 def _damage_listing(lost: list[LostSource]) -> str:
     return "; ".join(x.describe() for x in lost)
 

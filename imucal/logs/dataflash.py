@@ -38,6 +38,8 @@ from imucal.logs.common import (
     frd_ned_to_sensor_enu,
     frd_to_sensor,
     lost_warning,
+    near_name,
+    one_bit_apart,
 )
 
 HEAD = b"\xa3\x95"
@@ -196,6 +198,9 @@ def unusable(d: dict, numeric: tuple[str, ...], times: tuple[str, ...] = ()) -> 
             return f"no {c} field in its FMT record"
         if not np.issubdtype(d[c].dtype, np.number):
             return f"its FMT record gives {c} a text type, not a number"
+        if d[c].dtype == np.float16:  # 'g', one bit from 'c' (the same size): no ArduPilot
+            return f"its FMT record gives {c} the half-float type 'g', which ArduPilot " \
+                   "never logs it as"
     return None
 
 
@@ -206,6 +211,13 @@ SOURCE_TYPES = {"IMU": ("IMU", 0), "IMU2": ("IMU", 1), "IMU3": ("IMU", 2), "ACC"
 """The message types of each IMU source (--topic) and their instance (--imu) when the type is
 one instance; a type with an ``I`` field holds every instance."""
 _IMU_FIELDS = ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ")
+NAMED_BY = {"IMU": ("GyrX", "AccX"), "IMU2": ("GyrX", "AccX"), "IMU3": ("GyrX", "AccX"),
+            "ACC": ("AccX",), "ACC1": ("AccX",), "ACC2": ("AccX",), "ACC3": ("AccX",),
+            "GYR": ("GyrX",), "GYR1": ("GyrX",), "GYR2": ("GyrX",), "GYR3": ("GyrX",),
+            "ISBH": ("smp_rate",), "ISBD": ("seqno",), "ATT": ("Roll", "Pitch", "Yaw"),
+            "AHR2": ("Roll", "Pitch", "Yaw"), "PARM": ("Name", "Value"), "MSG": ("Message",)}
+"""The types imucal reads, and fields that tell one of them under a damaged name (IMT, one
+bit from IMU, is another message: it has no GyrX)."""
 
 
 def _lost(recs: _Records, name: str, reason: str, inst: int | None = None) -> LostSource:
@@ -298,6 +310,47 @@ def _captured_output():
             text.write(tmp.read().decode("latin-1"))
 
 
+@contextlib.contextmanager
+def _tolerant_formats():
+    """pymavlink refuses a whole log when one FMT record names a format character it does not
+    know (one flipped bit does it): while it indexes, such a format is given to it with the
+    unknown characters as ``B``, so that every other type stays readable. The format keeps
+    its damaged text, which :class:`_Records` cannot decode and names in a warning."""
+    from pymavlink import DFReader
+
+    base = DFReader.DFFormat
+    if getattr(base, "imucal_tolerant", False):  # already (a read in another thread)
+        yield
+        return
+
+    class Tolerant(base):
+        imucal_tolerant = True
+
+        def __init__(self, type, name, flen, format, columns, oldfmt=None):  # noqa: A002
+            try:
+                super().__init__(type, name, flen, format, columns, oldfmt)
+            except Exception:  # noqa: BLE001 - pymavlink raises a bare Exception
+                known = DFReader.FORMAT_TO_STRUCT
+                super().__init__(type, name, flen,
+                                 "".join(c if c in known else "B" for c in format), columns,
+                                 oldfmt)
+                self.format = format
+
+    DFReader.DFFormat = Tolerant
+    try:
+        yield
+    finally:
+        DFReader.DFFormat = base
+
+
+def _first_at(chatter: str, what: str) -> str:
+    """' at byte N' for the first of pymavlink's messages ``what … at N`` (or '')."""
+    import re
+
+    m = re.search(re.escape(what) + r"[^\n]*? at (\d+)", chatter)
+    return f" at byte {m.group(1)}" if m else ""
+
+
 def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
     """The selected IMU source of an ArduPilot DataFlash log (see the module docstring)."""
     from pymavlink import DFReader
@@ -307,30 +360,38 @@ def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
         raise ImucalError(f"{name}: the file is empty (0 bytes): the log was not written or "
                           "copied; copy the .bin from the flight controller's SD card again")
     try:
-        with _captured_output() as chatter:
+        with _captured_output() as chatter, _tolerant_formats():
             reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
     except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on damage
         raise ImucalError(f"{name}: not a readable DataFlash log ({type(exc).__name__}: {exc})"
                           ) from None
     notes: list[str] = []
     warns: list[str] = []
-    bad = chatter.getvalue().count("bad header")
+    text = chatter.getvalue()
+    bad = text.count("bad header")
+    damage = []
     if bad:
-        warns.append(f"the log is damaged in places: {bad} bytes without a record header "
-                     "skipped (samples there are missing, counted as gaps)")
-    if "unknown msg type" in chatter.getvalue():
-        warns.append("the log is damaged: reading stopped at an unknown record type")
+        damage.append(f"{bad} bytes without a record header skipped (the first"
+                      f"{_first_at(text, 'bad header')})")
+        warns.append(f"the log is damaged in places: {damage[-1]} (samples there are "
+                     "missing, counted as gaps)")
+    if "unknown msg type" in text:
+        size = path.stat().st_size
+        damage.append(f"reading stopped{_first_at(text, 'unknown msg type')} of {size}, at a "
+                      "record of a type no FMT record declares (a damaged FMT record or "
+                      "record header): the rest of the log is not read")
+        warns.append(f"the log is damaged: {damage[-1]}")
     try:
         recs = _Records(reader, notes, warns)
         recs.check_end()
-        return _read(recs, name, sel, notes, warns)
+        return _read(recs, name, sel, notes, warns, "; ".join(damage))
     finally:
         with contextlib.suppress(Exception):
             reader.filehandle.close()
 
 
 def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
-          warns: list[str]) -> LogImu:
+          warns: list[str], damage: str = "") -> LogImu:
     sources: list[Source] = []
     streams: dict[int, tuple] = {}
 
@@ -339,6 +400,26 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         streams[id(src)] = (t, a, g, temp)
 
     lost: list[LostSource] = []
+    present = recs.names
+    for want, fields in NAMED_BY.items():
+        if want in present:
+            continue
+        for mtype, fmt in sorted(recs.r.formats.items()):
+            if not recs.r.counts[mtype] or fmt.name in NAMED_BY or \
+                    not one_bit_apart(want, fmt.name) or not set(fields) <= set(fmt.columns):
+                continue
+            named = f"its FMT record names it {fmt.name!r}, one bit from {want} (damaged FMT " \
+                    "record?)"
+            ofs = recs.r.offsets[mtype]
+            held = f"{len(ofs)} record{'s' * (len(ofs) != 1)}, the first at byte {min(ofs)}"
+            if want in SOURCE_TYPES:
+                topic, inst0 = SOURCE_TYPES[want]
+                inst0 = None if "I" in fmt.columns else inst0
+                lost.append(LostSource(want if inst0 is None else f"{want}[{inst0}]", topic,
+                                       inst0, named, held))
+            else:
+                warns.append(f"{want} ({held}) cannot be read: {named}")
+            break
     for inst, nm, d in _instances(recs, "IMU"):
         why = unusable(d, _IMU_FIELDS, ("TimeUS",))
         if why is not None:
@@ -346,6 +427,11 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
             continue
         t = d["TimeUS"] * 1e-6
         temp = d["T"].astype(float) if "T" in d and unusable(d, ("T",)) is None else None
+        if temp is None and (why := unusable(d, ("T",))) is not None and \
+                ("T" in d or near_name("T", d)):
+            near = f" ({near_name('T', d)!r}, one bit from it, instead)" if "T" not in d else ""
+            warns.append(f"{nm}[{inst}]: {why}{near} (damaged FMT record?): read without its "
+                         "temperature")
         rate, dur, gaps = describe_stream(t)
         add(Source("IMU", inst, t.size, rate, True, True, temp is not None, dur, gaps, (nm,)),
             t, _vec(d, "Acc"), _vec(d, "Gyr"), temp)
@@ -359,6 +445,11 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         if bad:
             lost.extend(_lost(recs, n_, w, inst) for n_, w in bad)
             continue
+        for n_, d_ in ((na, da), (ng, dg)):
+            if "SampleUS" not in d_ and (alike := near_name("SampleUS", d_)) is not None:
+                warns.append(f"{n_}[{inst}]: no SampleUS field ({alike!r}, one bit from it, "
+                             "instead) in its FMT record (damaged FMT record?): its samples are "
+                             "timed by TimeUS, when they were logged")
         ta = (da["SampleUS"] if "SampleUS" in da else da["TimeUS"]) * 1e-6
         tg = (dg["SampleUS"] if "SampleUS" in dg else dg["TimeUS"]) * 1e-6
         t, a, g, _ = _pair(ta, _vec(da, "Acc"), *clean_aux(tg, _vec(dg, "Gyr"), ng, "gyro", warns))
@@ -379,7 +470,7 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
             t, a2, g2, None)
 
     topics = recs.names
-    src = choose(sources, sel, name, topics, lost)
+    src = choose(sources, sel, name, topics, lost, damage)
     if (w := lost_warning(lost, src, sel)) is not None:
         warns.append(w)
     t, a, g, temp = streams[id(src)]
@@ -446,9 +537,10 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
             q = euler_deg_to_q(ahr["Roll"], ahr["Pitch"], ahr["Yaw"])
         att_q = frd_ned_to_sensor_enu(q)
         att_topic = "AHR2"
-    for nm, why in (("ATT", att_why), ("AHR2", ahr_why)):
-        if why is not None:
-            warns.append(f"{nm} ({recs.held(nm)}) cannot be read: {why} (damaged FMT record?)"
+    for nm, att_bad in (("ATT", att_why), ("AHR2", ahr_why)):
+        if att_bad is not None:
+            warns.append(f"{nm} ({recs.held(nm)}) cannot be read: {att_bad} (damaged FMT "
+                         "record?)"
                          + (f"; the attitude reference is {att_topic}'s" if att_topic else
                             ": the log's attitude reference is not read"))
     for nm, (_n, _first, why) in sorted(recs.failed.items()):

@@ -33,6 +33,7 @@ from imucal.logs.common import (
     frd_ned_to_sensor_enu,
     frd_to_sensor,
     lost_warning,
+    near_name,
     placeholder_temperature,
 )
 
@@ -89,6 +90,12 @@ FAMILY = {"sensor_combined": "sensor_combined", "sensor_accel": "sensor_accel",
           "sensor_gyro": "sensor_accel", "sensor_accel_fifo": "sensor_accel_fifo",
           "sensor_gyro_fifo": "sensor_accel_fifo"}
 """The source (--topic) each IMU topic belongs to."""
+OPTIONAL = {"sensor_combined": ("accelerometer_timestamp_relative",),
+            "sensor_accel": ("timestamp_sample", "temperature", "device_id"),
+            "sensor_gyro": ("timestamp_sample",), "sensor_accel_fifo": ("device_id",),
+            "sensor_selection": ("accel_device_id",), "vehicle_attitude": ("timestamp_sample",)}
+"""Fields imucal reads when a topic has them (it does without them otherwise): one missing with
+a field one bit from its name in its place is a damaged definition, and warned."""
 MESSAGE_TYPES = frozenset(b"BFIMPQARDLCSO")
 """The ULog message types (docs: the ULog file format); any other byte is lost sync."""
 
@@ -114,7 +121,13 @@ def bad_definition(ulog, topic: str) -> str:
         if ftype not in known and ftype not in ulog.message_formats:
             return (f"its format definition names an unknown type {ftype!r} (field {fname}; "
                     "damaged definition?)")
-    return "its data do not match its format definition (damaged definition?)"
+    if "timestamp" not in [f[2] for f in fmt.fields]:
+        near = near_name("timestamp", [f[2] for f in fmt.fields])
+        return ("its format definition has no timestamp field" +
+                (f" ({near!r}, one bit from it, instead)" if near else "") +
+                ", which pyulog needs to read it (damaged definition?)")
+    return ("pyulog read none of its data messages: it stopped reading or lost them at damage "
+            "elsewhere in the log, or their size does not match its format definition")
 
 
 class Scan:
@@ -268,6 +281,13 @@ def _logged_topics(path: Path) -> list[str]:
         return []
 
 
+def _any_imu(data: dict) -> bool:
+    """Whether pyulog read data of a topic pair that makes an IMU source."""
+    have = {t for t, _ in data}
+    return "sensor_combined" in have or {"sensor_accel", "sensor_gyro"} <= have or \
+        {"sensor_accel_fifo", "sensor_gyro_fifo"} <= have
+
+
 def _scan(path: Path) -> Scan:
     """:class:`Scan` of a ULog's sections (the first from the header, then each appended)."""
     with open(path, "rb") as f:
@@ -316,21 +336,40 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
                  held)
         return miss is not None
 
+    for (topic, inst), d in sorted(data.items()):
+        bases = {k.split("[")[0] for k in d}
+        for f in OPTIONAL.get(topic, ()):
+            if f not in d and (near := near_name(f, bases)) is not None:
+                warns.append(f"{topic}[{inst}]: no {f} field ({near!r}, one bit from it, "
+                             "instead) in its format definition (damaged definition?): read "
+                             "without it")
+    for topic in ("sensor_combined", "vehicle_attitude", "sensor_selection"):
+        insts = sorted(i for t, i in data if t == topic)
+        if insts and insts[0] != 0:  # PX4 logs these once, as instance 0
+            data[(topic, 0)] = data[(topic, insts[0])]
     damage = ""
-    if ulog.file_corruption:
-        scan = _scan(path)
+    if ulog.file_corruption or not _any_imu(data) or any(
+            missing_field(d, t) for (t, _), d in data.items() if t in FAMILY):
+        scan = _scan(path)  # what the log holds that pyulog could not read
         lost_ids = len(set(getattr(ulog, "_missing_message_ids", ()) or ()) - set(scan.subs))
         damage = ", and ".join(x for x in (
             scan.where(),
             lost_ids and f"the data of {lost_ids} logged message id(s) could not be attributed "
                          "to a topic (their subscriptions lie in the damaged part)")
             if x)
-        warns.append("the ULog is corrupt in places" + (f" ({damage})" if damage else "")
-                     + ": pyulog skipped the damaged bytes and read on (samples there are "
-                     "missing, counted as gaps)")
+        if ulog.file_corruption:
+            warns.append("the ULog is corrupt in places" + (f" ({damage})" if damage else "")
+                         + ": pyulog skipped the damaged bytes and read on (samples there are "
+                         "missing, counted as gaps)")
         for mid, (topic, inst) in sorted(scan.subs.items()):
             n = scan.counts.get(mid, 0)
-            if topic in NEEDS and n and (topic, inst) not in data:
+            want = topic if topic in NEEDS else near_name(topic, NEEDS)
+            if want is None or not n or (want, inst) in data:
+                continue
+            if want != topic:
+                lose(want, inst, f"its subscription names it {topic!r}, one bit from it "
+                                 "(damaged subscription?)", f"{n} messages")
+            else:
                 lose(topic, inst, f"none of its data messages could be decoded: "
                                   f"{bad_definition(ulog, topic)}", f"{n} messages")
     if not ulog.file_corruption and cut_short(path):
