@@ -98,3 +98,198 @@ def test_a_damaged_imu_fmt_record_is_named_in_the_source_choice(tmp_path):
     assert_one_line_error(proc, "--imu 0", "cannot be read", "IMU[0] (45 records",
                           "IMU2[1] (45 samples")
     assert proc.returncode == 2
+
+
+
+def _fmt_char(b: bytearray) -> None:
+    b[b.find(b"IMU\x00") + 5] ^= 0x20  # 'f' -> 'F': a format character pymavlink refuses
+
+
+def _fmt_name(b: bytearray) -> None:
+    b[b.find(b"IMU\x00")] ^= 0x02  # 'IMU' -> 'KMU'
+
+
+def _fmt_temperature(b: bytearray) -> None:
+    b[b.find(b",T,", b.find(b"IMU\x00")) + 1] ^= 0x02  # column 'T' -> 'V'
+
+
+def _ulog_timestamp(b: bytearray) -> None:
+    i = b.find(b"sensor_combined:")
+    b[b.find(b"timestamp", i)] ^= 0x20  # pyulog gives up at the first sensor_combined data
+
+
+def _ulog_subscription(b: bytearray) -> None:
+    b[b.find(b"\x00sensor_combined\x13") + 15] ^= 0x02  # 'sensor_combined' -> '…combinef'
+
+
+def _ulog_temperature(b: bytearray) -> None:
+    b[b.find(b"temperature", b.find(b"sensor_accel:"))] ^= 0x20
+
+
+@needs_data
+@pytest.mark.parametrize(("src", "edit", "source", "needles"), [
+    ("test.BIN", _fmt_char, "IMU2[1]",
+     ["IMU[0] (45 records", "format 'QFfffffIIfBBHH'", "is not understood", "reading IMU2[1]"]),
+    ("test.BIN", _fmt_name, "IMU2[1]",
+     ["IMU[0] (45 records", "names it 'KMU', one bit from IMU", "another sensor than IMU[0]"]),
+    ("test.BIN", _fmt_temperature, "IMU[0]",
+     ["IMU[0]: no T field", "('V', one bit from it, instead)", "without its temperature"]),
+    ("sample_log_small.ulg", _ulog_subscription, "sensor_accel+sensor_gyro[0]",
+     ["sensor_combined (1298 messages)", "its subscription names it 'sensor_combinef'"]),
+    ("sample_log_small.ulg", _ulog_temperature, "sensor_combined",
+     ["sensor_accel[0]: no temperature field ('Temperature', one bit from it, instead)"]),
+])
+def test_damaged_definitions_are_named(tmp_path, src, edit, source, needles):
+    from imucal.logs import read_log
+
+    d = read_log(_edited(tmp_path, src, "x" + Path(src).suffix, edit))
+    assert d.source.endswith(":" + source)
+    text = " | ".join(d.log_info["warnings"])
+    for n in needles:
+        assert n in text, text
+    if edit is _fmt_temperature:
+        assert d.temp is None and read_log(FLIGHT / src).temp is not None
+    if edit is _ulog_temperature:  # the selected IMU's temperature came from sensor_accel
+        assert d.temp is None and read_log(FLIGHT / src).temp is not None
+
+
+@needs_data
+def test_a_log_pyulog_gave_up_on_names_what_it_could_not_read(tmp_path):
+    from imucal.errors import ImucalError
+    from imucal.logs import read_log
+
+    with pytest.raises(ImucalError) as exc:
+        read_log(_edited(tmp_path, "sample_log_small.ulg", "ts.ulg", _ulog_timestamp))
+    msg = str(exc.value)
+    assert "\n" not in msg and "the file is damaged" in msg and "record again" not in msg
+    assert "sensor_combined (1 messages) cannot be read: no timestamp field" in msg
+    assert "sensor_accel[0] (6 messages)" in msg and "pyulog read none" in msg
+
+# ------------------------------------------------------------------ bit flips, as properties
+import struct  # noqa: E402
+
+import numpy as np  # noqa: E402
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+IMU_TOPICS = (b"sensor_combined", b"sensor_accel", b"sensor_gyro", b"vehicle_attitude",
+              b"sensor_selection")
+FLIPS = {"ulog": 0, "dataflash": 0, "errors": 0, "changed": 0}
+
+
+def ulog_definitions(raw: bytes) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """Spans of the format definitions ('F' messages) of the topics imucal reads, and of every
+    other definition and subscription ('F', 'A') of a ULog."""
+    ours, other = [], []
+    pos = 16
+    while pos + 3 <= len(raw):
+        size, kind = struct.unpack_from("<HB", raw, pos)
+        end = pos + 3 + size
+        if kind == ord("F"):
+            name = raw[pos + 3: end].split(b":")[0]
+            (ours if name in IMU_TOPICS else other).append((pos, end))
+        elif kind == ord("A"):
+            (ours if raw[pos + 6: end] in IMU_TOPICS else other).append((pos, end))
+        elif kind == ord("D"):
+            break  # the definitions come first
+        pos = end
+    return ours, other
+
+
+def dataflash_fmts(raw: bytes) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """Spans of the FMT records (89 bytes: A3 95 80, type, length, name[4], format[16],
+    columns[64]) of the types imucal reads, and of the others."""
+    ours, other = [], []
+    wanted = (b"IMU", b"IMU2", b"IMU3", b"ACC", b"GYR", b"ATT", b"AHR2", b"PARM", b"MSG")
+    i = raw.find(b"\xa3\x95\x80")
+    while i >= 0:
+        name = raw[i + 5: i + 9].rstrip(b"\0")
+        (ours if name in wanted else other).append((i, i + 89))
+        i = raw.find(b"\xa3\x95\x80", i + 89)
+    return ours, other
+
+
+def _same(a, b) -> bool:
+    """The same samples from the same source (NaN where NaN)."""
+    def eq(x, y):
+        if x is None or y is None:
+            return x is None and y is None
+        return x.shape == y.shape and np.array_equal(x, y, equal_nan=True)
+    return a.source == b.source and all(eq(getattr(a, k), getattr(b, k)) for k in
+                                        ("t", "accel", "gyro", "temp", "log_reference_q"))
+
+
+def read_flipped(raw: bytes, flips: list[tuple[int, int]], path: Path, intact):
+    """A log with bits flipped: a one-line ImucalError, or valid data — the intact log's, or
+    other data with a warning that says so."""
+    from imucal.errors import ImucalError
+    from imucal.logs import read_log
+
+    b = bytearray(raw)
+    for pos, bit in flips:
+        b[pos] ^= 1 << bit
+    path.write_bytes(bytes(b))
+    try:
+        d = read_log(path)
+    except ImucalError as exc:
+        FLIPS["errors"] += 1
+        assert str(exc) and "\n" not in str(exc)
+        return None
+    assert d.t.size > 0 and np.all(np.diff(d.t) > 0)
+    assert np.isfinite(d.accel).all() and np.isfinite(d.gyro).all()
+    if not _same(d, intact):
+        FLIPS["changed"] += 1
+        new = set(d.log_info["warnings"]) - set(intact.log_info["warnings"])
+        assert new, f"data changed without a warning of it: {d.source}"
+    return d
+
+
+@st.composite
+def flips_in_spans(draw, spans: tuple[list[tuple[int, int]], list[tuple[int, int]]]):
+    """1–2 bit flips, three in four in the definitions of what imucal reads."""
+    ours, other = spans
+    out = []
+    for _ in range(draw(st.integers(1, 2))):
+        a, b = draw(st.sampled_from(ours if draw(st.integers(0, 3)) or not other else other))
+        out.append((draw(st.integers(a, b - 1)), draw(st.integers(0, 7))))
+    return out
+
+
+FLIP_SETTINGS = settings(max_examples=60, deadline=None, derandomize=True, database=None,
+                         suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                HealthCheck.too_slow])
+
+
+@pytest.fixture(scope="module")
+def intact():
+    from imucal.logs import read_log
+
+    return {n: ((FLIGHT / n).read_bytes(), read_log(FLIGHT / n))
+            for n in ("sample_log_small.ulg", "test.BIN")}
+
+
+@needs_data
+@FLIP_SETTINGS
+@given(data=st.data())
+def test_flipped_bits_in_ulog_definitions_never_pass_silently(intact, tmp_path, data):
+    raw, good = intact["sample_log_small.ulg"]
+    flips = data.draw(flips_in_spans(ulog_definitions(raw)))
+    FLIPS["ulog"] += len(flips)
+    read_flipped(raw, flips, tmp_path / "flip.ulg", good)
+
+
+@needs_data
+@FLIP_SETTINGS
+@given(data=st.data())
+def test_flipped_bits_in_dataflash_fmt_records_never_pass_silently(intact, tmp_path, data):
+    raw, good = intact["test.BIN"]
+    flips = data.draw(flips_in_spans(dataflash_fmts(raw)))
+    FLIPS["dataflash"] += len(flips)
+    read_flipped(raw, flips, tmp_path / "flip.BIN", good)
+
+
+def test_flip_counts_reported(capsys):
+    """Runs last in this module: how many flips the properties injected, and what came of them."""
+    with capsys.disabled():
+        print(f"\ndefinition flips: {FLIPS['ulog']} in ULog, {FLIPS['dataflash']} in DataFlash; "
+              f"{FLIPS['errors']} one-line errors, {FLIPS['changed']} changed reads (warned)")

@@ -139,9 +139,11 @@ class LostSource:
             return sel.topic.strip() in (self.topic, self.label.split("[")[0])
         return True
 
+    def named(self) -> str:
+        return f"{self.label} ({self.held})" if self.held else self.label
+
     def describe(self) -> str:
-        held = f" ({self.held})" if self.held else ""
-        return f"{self.label}{held} cannot be read: {self.reason}"
+        return f"{self.named()} cannot be read: {self.reason}"
 
 
 def _name_bytes(name: str) -> bytes:
@@ -169,7 +171,12 @@ def near_name(want: str, names) -> str | None:
 
 
 def _damage_listing(lost: list[LostSource]) -> str:
-    return "; ".join(x.describe() for x in lost)
+    """The lost sources, those lost for the same reason together."""
+    by: dict[str, list[LostSource]] = {}
+    for x in lost:
+        by.setdefault(x.reason, []).append(x)
+    return "; ".join(f"{', '.join(x.named() for x in group)} cannot be read: {reason}"
+                     for reason, group in by.items())
 
 
 def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[str],

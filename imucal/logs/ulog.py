@@ -109,8 +109,9 @@ def missing_field(d: dict, topic: str) -> str | None:
     return None
 
 
-def bad_definition(ulog, topic: str) -> str:
-    """Why pyulog could not decode a topic's data, from its format definition."""
+def bad_definition(ulog, topic: str) -> str | None:
+    """What is wrong with a topic's format definition, that pyulog could not decode its data
+    (None: nothing found)."""
     known = set(getattr(ulog, "_UNPACK_TYPES", {})) or {
         "int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t", "int64_t",
         "uint64_t", "float", "double", "bool", "char"}
@@ -126,8 +127,7 @@ def bad_definition(ulog, topic: str) -> str:
         return ("its format definition has no timestamp field" +
                 (f" ({near!r}, one bit from it, instead)" if near else "") +
                 ", which pyulog needs to read it (damaged definition?)")
-    return ("pyulog read none of its data messages: it stopped reading or lost them at damage "
-            "elsewhere in the log, or their size does not match its format definition")
+    return None
 
 
 class Scan:
@@ -369,9 +369,13 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
             if want != topic:
                 lose(want, inst, f"its subscription names it {topic!r}, one bit from it "
                                  "(damaged subscription?)", f"{n} messages")
+            elif (problem := bad_definition(ulog, topic)) is not None:
+                lose(topic, inst, f"none of its data messages could be decoded: {problem}",
+                     f"{n} messages")
             else:
-                lose(topic, inst, f"none of its data messages could be decoded: "
-                                  f"{bad_definition(ulog, topic)}", f"{n} messages")
+                lose(topic, inst, "pyulog read none of the data messages: it gave up or lost "
+                                  "them at damage elsewhere in the log, or their size does not "
+                                  "match its format definition", f"{n} messages")
     if not ulog.file_corruption and cut_short(path):
         warns.append("the file is cut short (the recording did not end cleanly): read up to "
                      "its last complete message")
