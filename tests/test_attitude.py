@@ -579,7 +579,8 @@ def test_flight_bias_and_smoother_against_offline_vqf(tmp_path, seed):
     """The demo's flight scenario (2 min, manoeuvres to ±60°, hovers that keep turning),
     calibrated but 0.3 deg/s off: both bias estimates within 0.005 rad/s of the truth after
     10 s, the quaternion filter ≤ 1.1 × VQF and the smoother ≤ offline VQF in inclination.
-    (Yaw drift against VQF's is not asserted here: on seeds 1, 3 and 4 VQF's is smaller —
+    (Yaw drift against VQF's is not asserted here: on seeds 0 and 4 VQF's is smaller, by 0.06
+    and 0.03° of 1.4 and 2.8°, below what the start's noise and the bias's random walk decide —
     bench_attitude.py prints it.)"""
     p = tmp_path / "flight.mcap"
     simulate(SimSettings(scenario="flight", seed=seed)).write(p)
