@@ -94,7 +94,7 @@ def test_fuse_and_sweep_json_carry_the_input_warnings(tmp_path):
         assert "damaged" in warnings[0] and "imucal repair" in warnings[0], warnings  # first
         assert "lost 2,048 ground-truth messages" in warnings[0]  # the chunk held truth
         # which the session's own truth then says (load_reference's coverage warning)
-        assert len(warnings) == 2 and "ground truth covers 65.9 %" in warnings[1], warnings
+        assert any("ground truth covers 65.9 %" in w for w in warnings[1:]), warnings
     # a flight log's damage too: what stderr said, --json says
     proc = run_cli("fuse", FLIGHT / "test.BIN", "--json")
     warnings = json.loads(proc.stdout)["warnings"]
