@@ -206,7 +206,7 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
         cells = []
         for m in COMPARED:
             rm, yw, be, _, _ = row[m]
-            cells.append(f"{rm:6.2f} {yw:6.1f} " + (f"{be * 1e3:6.2f}" if be is not None
+            cells.append(f"{rm:6.2f} {yw:6.2f} " + (f"{be * 1e3:6.2f}" if be is not None
                                                    else f"{'—':>6s}"))
         print(f"{name[:28]:28s} " + " ".join(f"{c:>24s}" for c in cells))
     worst = {}
@@ -227,8 +227,8 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
     for name, ok in checks:
         w = worst[name]
         print(f"  {name[:28]:28s} " + " ".join("yes" if x else "NO " for x in ok)
-              + f"   ratios q/VQF {w[0]:.2f}, smoother/offline {w[1]:.2f}, yaw {w[2]:.1f}° vs "
-              f"VQF {w[3]:.1f}°, smoother {w[4]:.2f}° vs offline {w[5]:.2f}°")
+              + f"   ratios q/VQF {w[0]:.2f}, smoother/offline {w[1]:.2f}, yaw {w[2]:.2f}° vs "
+              f"VQF {w[3]:.2f}°, smoother {w[4]:.2f}° vs offline {w[5]:.2f}°")
     print("  met in " + ", ".join(f"{sum(c[1][i] for c in checks)}/{len(checks)}" for i in
                                   range(len(checks[0][1]))) + " cases")
     speeds = {m: np.mean([row[m][3] for _, row in rows]) for m in COMPARED}
