@@ -165,6 +165,24 @@ def test_a_log_pyulog_gave_up_on_names_what_it_could_not_read(tmp_path):
     assert "sensor_combined (1 messages) cannot be read: no timestamp field" in msg
     assert "sensor_accel[0] (6 messages)" in msg and "pyulog read none" in msg
 
+
+@needs_data
+def test_a_log_pyulog_stopped_reading_early_is_reported_read_in_part(tmp_path):
+    """pyulog gives up without a word (no file_corruption) at a definition without its
+    timestamp: the samples before it were all the data, silently, before."""
+    from imucal.logs import read_log
+
+    def edit(b: bytearray) -> None:
+        b[b.find(b"timestamp", b.find(b"sensor_accel:"))] ^= 0x01
+
+    d = read_log(_edited(tmp_path, "sample_log_small.ulg", "part.ulg", edit))
+    assert d.source.endswith(":sensor_combined") and 0 < d.t.size < 1298
+    text = " | ".join(d.log_info["warnings"])
+    assert f"read only in part: pyulog stopped at damage and read sensor_combined[0] " \
+           f"{d.t.size} of 1298" in text, text
+    for name in FLIGHT.glob("*.ulg"):  # and an intact log is not called read in part
+        assert not any("in part" in w for w in read_log(name).log_info["warnings"]), name
+
 # ------------------------------------------------------------------ bit flips, as properties
 import struct  # noqa: E402
 

@@ -140,7 +140,7 @@ class Scan:
         self.before_data = True
         self.subs: dict[int, tuple[str, int]] = {}
         self.counts: dict[int, int] = {}
-        bounds = sorted(set(starts)) + [self.size]
+        bounds = sorted({x for x in starts if x < self.size}) + [self.size]
         for start, end in zip(bounds[:-1], bounds[1:], strict=True):
             pos = start
             while pos + 3 <= end:
@@ -348,9 +348,19 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         if insts and insts[0] != 0:  # PX4 logs these once, as instance 0
             data[(topic, 0)] = data[(topic, insts[0])]
     damage = ""
-    if ulog.file_corruption or not _any_imu(data) or any(
-            missing_field(d, t) for (t, _), d in data.items() if t in FAMILY):
+    if ulog.file_corruption or not _any_imu(data) or path.stat().st_size <= SMALL_LOG_BYTES or \
+            any(missing_field(d, t) for (t, _), d in data.items() if t in FAMILY):
         scan = _scan(path)  # what the log holds that pyulog could not read
+        short = []
+        for mid, (topic, inst) in sorted(scan.subs.items()):
+            n, got = scan.counts.get(mid, 0), len(next(iter(data.get((topic, inst), {}).values()),
+                                                       ()))
+            if topic in NEEDS and 0 < got < n:
+                short.append(f"{topic}[{inst}] {got} of {n}")
+        if short and not ulog.file_corruption:  # pyulog gives up silently at some damage
+            warns.append(f"the ULog was read only in part: pyulog stopped at damage and read "
+                         f"{', '.join(short[:4])}{' …' if len(short) > 4 else ''} data "
+                         "messages; the rest of the log is not read")
         lost_ids = len(set(getattr(ulog, "_missing_message_ids", ()) or ()) - set(scan.subs))
         damage = ", and ".join(x for x in (
             scan.where(),
