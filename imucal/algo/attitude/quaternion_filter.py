@@ -953,7 +953,8 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
          np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
          bias is not None, coef, t[1] - t[0] if n > 1 else 0.0, state,
          out.q, out.bias, out.bias_sigma, out.rest, out.turning)
-    np.sqrt(np.maximum(out.bias_sigma, 0.0), out=out.bias_sigma)
+    np.maximum(out.bias_sigma, 0.0, out=out.bias_sigma)  # in place: no N×3 temporary (item 5)
+    np.sqrt(out.bias_sigma, out=out.bias_sigma)
     return out
 
 
