@@ -129,7 +129,8 @@ def test_a_flipped_bit_in_an_lz4_chunk_costs_one_block_not_the_chunk(tmp_path, m
                                                                     planned):
     """An LZ4 chunk of 16384 samples (16 s at 1 kHz) is 16 checksummed 64 KB blocks: a bit
     flipped anywhere in it — in a block's data, its checksum, its size word (the chain of blocks
-    breaks and the reader finds the next block by scanning), the frame's header — costs the
+    breaks and the reader finds the next block by scanning), the frame's header, the chunk
+    record's header (read by the summary's chunk index) — costs the
     samples of at most one block (≈ 1.07 s at 1 kHz), and every sample kept is as written."""
     from imucal.session import reader as rd
     from imucal.session import records as mr
@@ -152,6 +153,9 @@ def test_a_flipped_bit_in_an_lz4_chunk_costs_one_block_not_the_chunk(tmp_path, m
     places += [frame_at + a + int(rng.integers(0, 4)) for a, _ in blocks[::5]]  # size words
     places += [frame_at + b - 2 for _a, b in blocks[1::7]]  # checksums
     places += [frame_at + 4, frame_at + 5, frame_at + 9]  # FLG, BD, content size
+    # the chunk record's own header: its length, times, uncompressed size, CRC, compression
+    # name and data length (a header the walk cannot trust is read by the summary's index)
+    places += [start + k for k in (2, 12, 26, 34, 38, 42, 46)]
     for at in places:
         bad = tmp_path / "bad.mcap"
         b = bytearray(data)

@@ -208,6 +208,9 @@ class _Reader:
         self.notes: list[str] = []
         self.chunk_sizes: list[int] = []
         self.footer_ok = False
+        self.indexed_sizes: dict[int, tuple[str, int, int]] = {}
+        """A verified summary's (compression, compressed size, uncompressed size) of the chunk
+        at each offset: what a chunk whose own header is damaged is read by."""
         self.summary_channels: list[bytes] = []
         """Channel records of a verified summary: they override damaged copies in the data."""
 
@@ -366,9 +369,12 @@ class _Reader:
                         self.capacity = counts
                         self.counts_verified = verified
                 elif op == mr.OP_CHUNK_INDEX:
-                    off, ln = mr.parse_chunk_index(self.buf.read(body, length))
+                    rec = self.buf.read(body, length)
+                    off, ln = mr.parse_chunk_index(rec)
                     if len(mr.MAGIC) < off and off + ln <= start:
                         chunks.append((off, ln))
+                        if verified:
+                            self.indexed_sizes[off] = mr.parse_chunk_index_sizes(rec)
         except (mr.Truncated, struct.error, ValueError):
             self.summary_note = "the summary is damaged; read by scanning the data"
             self.capacity = {}
@@ -510,6 +516,21 @@ class _Reader:
         self.compressions.add(ch.compression)
         return data, None
 
+    def headless_chunk(self, pos: int, length: int) -> list[ChunkItem]:
+        """The messages of the sound LZ4 blocks of a chunk whose own header is damaged (the walk
+        skipped it), found by the verified summary's chunk index: its compressed data end the
+        record, and the blocks' checksums (there is no CRC to trust) say which bytes are sound.
+        The walk has already named the damage."""
+        _comp, csize, size = self.indexed_sizes[pos]
+        end = pos + _HEAD + length
+        if not 0 < csize <= length or size > _MAX_CHUNK_BYTES:
+            return []
+        frame = self.buf.read(end - csize, csize)
+        kept = salvage_records(*mr.lz4_salvage(frame, size), self.specs())
+        if kept is None:
+            return []
+        return parse_chunk_records(kept[0], self.specs()) or []
+
     def specs(self) -> ChannelSpecs:
         return {cid: (dtype, sink.spec) for cid, (dtype, sink) in self.fixed.items()}
 
@@ -552,6 +573,8 @@ class _Reader:
                 if self.chunk_header_ok(off, head, off + ln) == ln - _HEAD:
                     items.append((mr.OP_CHUNK, off + _HEAD, ln - _HEAD))
                     self.damaged = [d for d in self.damaged if not d[0] <= off < d[0] + d[1]]
+                elif self.indexed_sizes.get(off, ("",))[0] == "lz4":
+                    items.append((_OP_HEADLESS_CHUNK, off + _HEAD, ln - _HEAD))
         items.sort(key=lambda it: it[1])
         self.chunk_sizes = [self.uncompressed_size(body) for op, body, _ in items
                             if op == mr.OP_CHUNK]
@@ -771,6 +794,8 @@ class _Reader:
                                     self.place(job.items, targets)
                             finally:
                                 job.release(targets)
+                        elif op == _OP_HEADLESS_CHUNK:
+                            self.apply(self.headless_chunk(pos, length))
                         elif op == mr.OP_MESSAGE:
                             self.on_message_bytes(buf.read(pos, length + _HEAD), _HEAD, length)
                         elif op == mr.OP_SCHEMA:
@@ -850,6 +875,8 @@ class _Corrupt(Exception):
     pass
 
 
+_OP_HEADLESS_CHUNK = -1
+"""An item of :meth:`_Reader.read`: a chunk with a damaged header, read by its chunk index."""
 _PLANNED = True
 """Read files laid out as imucal writes them by :meth:`_Reader.process_planned`; tests turn it
 off to compare with the general path (:meth:`_Reader.process_general`)."""

@@ -585,6 +585,15 @@ def parse_chunk_index(body) -> tuple[int, int]:
     return offset, length
 
 
+def parse_chunk_index_sizes(body) -> tuple[str, int, int]:
+    """(compression, compressed size, uncompressed size) of a ChunkIndex record."""
+    c = Cursor(body, 32)
+    c.raw(c.u32())  # the message index offsets
+    c.u64()  # the message index length
+    compression = c.str()
+    return compression, c.u64(), c.u64()
+
+
 def parse_footer(src: PreadFile) -> tuple[int, int, int] | None:
     """(summary_start, summary_offset_start, summary_crc) if the file ends with a valid footer
     and magic."""
