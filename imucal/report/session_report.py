@@ -68,7 +68,22 @@ def write_csv_reference(path: str | Path, c: ReportContent) -> None:
                   for k, v in csv_columns(c).items()}).to_csv(path, index=False)
 
 
+SUMMARY_COLUMNS = ("source", "table", "name", "axis", "value", "unit", "note")
+"""The report's --summary CSV. ``note`` (the last column, added after the first six) holds the
+caveats the HTML report prints under a table — the sensor moved during a drift recording, a
+calibration's or temperature model's warnings — on each row they qualify; empty otherwise."""
+
+
 def summary_rows(c: ReportContent, source: str = "") -> list[list]:
+    """The summary table's rows (:data:`SUMMARY_COLUMNS`)."""
+    rows = _summary_rows(c, source)
+    notes = {table: "; ".join(result.warnings) for table, result in
+             (("calibration", c.calibration), ("tempcal", c.tempcal), ("noise", c.drift))
+             if result is not None and result.warnings}
+    return [[*r, notes.get(r[1], "")] for r in rows]
+
+
+def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
     rows = []
     cal = c.calibration
     if cal is not None:
@@ -115,5 +130,5 @@ def summary_rows(c: ReportContent, source: str = "") -> list[list]:
 def write_summary(path: str | Path, rows: list[list]) -> None:
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["source", "table", "name", "axis", "value", "unit"])
+        w.writerow(SUMMARY_COLUMNS)
         w.writerows(rows)
