@@ -11,7 +11,7 @@ from typing import Any
 import typer
 
 from imucal import __version__
-from imucal.errors import ImucalError
+from imucal.errors import ImucalError, Interrupted
 
 HELP = ("Record, calibrate and characterise MPU-6050 accelerometer + gyroscope sensors, and "
         "reconstruct attitude from the logs. Start with `imucal simulate flight -o flight.mcap` "
@@ -72,7 +72,34 @@ def build_app(modules: tuple[str, ...] = _MODULES) -> typer.Typer:
         importlib.import_module(f"imucal.commands.{name}").register(application)
     _unwrap_help(application)
     _finite_numbers(application)
+    _interruptible(application)
     return application
+
+
+def _interruptible(application: typer.Typer) -> None:
+    """Ctrl-C inside a command reaches the error boundary as :class:`Interrupted` (Typer would
+    turn a KeyboardInterrupt into a silent exit 130): every command, those of groups too."""
+    import functools
+
+    from imucal.errors import Interrupted
+
+    apps = [application, *(g.typer_instance for g in application.registered_groups
+                           if g.typer_instance is not None)]
+    for app in apps:
+        for info in app.registered_commands:
+            callback = info.callback
+            if callback is None or getattr(callback, "imucal_interruptible", False):
+                continue
+
+            @functools.wraps(callback)
+            def run(*args: Any, _callback: Any = callback, **kwargs: Any) -> Any:
+                try:
+                    return _callback(*args, **kwargs)
+                except KeyboardInterrupt:
+                    raise Interrupted() from None
+
+            run.imucal_interruptible = True  # type: ignore[attr-defined]
+            info.callback = run
 
 
 def _flag_of(callback: Any, name: str) -> str:
@@ -281,6 +308,25 @@ def _click_exceptions():
     return exceptions
 
 
+def _interrupted(kept: str) -> None:
+    """The one line for Ctrl-C: what was kept (the command's words, or that no output is left
+    half-written), and exit code 130 (128 + SIGINT, as shells report it)."""
+    from imucal.errors import NOTHING_HALF_WRITTEN
+
+    print(f"imucal: interrupted; {_one_line(kept or NOTHING_HALF_WRITTEN)}", file=sys.stderr)
+    sys.exit(130)
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    seen = 0
+    cause: BaseException | None = exc
+    while cause is not None and seen < 20:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        cause, seen = cause.__cause__ or cause.__context__, seen + 1
+    return False
+
+
 def main() -> None:
     """Entry point: user errors become one line on stderr and exit code 2, never a traceback.
 
@@ -296,6 +342,8 @@ def main() -> None:
     try:
         rv = build_app(modules_for(sys.argv[1:]))(standalone_mode=False,
                                                   prog_name="imucal")
+        if rv == 130:  # Typer's answer to a Ctrl-C outside a command (while parsing)
+            _interrupted("")
         sys.exit(rv if isinstance(rv, int) else 0)
     except click.NoArgsIsHelpError as exc:
         exc.show()
@@ -316,9 +364,8 @@ def main() -> None:
             raise
         print(f"imucal: error: {_one_line(exc)}", file=sys.stderr)
         sys.exit(2)
-    except KeyboardInterrupt:
-        print("imucal: interrupted", file=sys.stderr)
-        sys.exit(130)
+    except (KeyboardInterrupt, Interrupted) as exc:
+        _interrupted(getattr(exc, "kept", ""))
     except BrokenPipeError:
         sys.exit(0)
     except MemoryError:
@@ -338,6 +385,8 @@ def main() -> None:
         print("imucal: error: an input is nested too deeply to read", file=sys.stderr)
         sys.exit(2)
     except Exception as exc:  # noqa: BLE001 - the promise is: no traceback for users
+        if _caused_by_interrupt(exc):  # Ctrl-C inside an import: numpy/numba re-raise it
+            _interrupted("")  # as ImportError("initialization failed")
         if debug:
             raise
         print(f"imucal: internal error: {type(exc).__name__}: {_one_line(exc)} "

@@ -10,3 +10,20 @@ class ImucalError(Exception):
 
 class ImucalWarning(UserWarning):
     """Something the user should know that does not stop the command (e.g. a truncated file)."""
+
+
+class Interrupted(BaseException):
+    """Ctrl-C, carrying what was kept ("the capture so far is saved in run.mcap"): the error
+    boundary (imucal/cli.py) prints ``imucal: interrupted; <kept>`` and exits with 130.
+
+    A BaseException, as KeyboardInterrupt is, so that no ``except Exception`` takes it for an
+    error; and not a KeyboardInterrupt, which Typer turns into a silent exit code."""
+
+    def __init__(self, kept: str = "") -> None:
+        super().__init__(kept)
+        self.kept = kept
+
+
+NOTHING_HALF_WRITTEN = ("no output is left half-written: each one is renamed into place only "
+                        "when complete")
+"""What every command keeps when interrupted, unless it says more (imucal.io.output)."""

@@ -264,3 +264,146 @@ def test_demo_and_report_dir_make_their_own_folder_inside_an_existing_one(tmp_pa
     (tmp_path / "a").mkdir()
     run_cli("batch", "report", STATIC, "--workers", "0", "--report-dir", tmp_path / "a" / "r")
     assert (tmp_path / "a" / "r" / "static.html").is_file()
+
+
+def test_report_summary_csv_carries_the_sensor_moved_caveat(tmp_path):
+    """The HTML report says "the sensor moved … drift and noise figures assume a still
+    recording" under the noise table; the --summary CSV had the numbers without it."""
+    import csv
+
+    import numpy as np
+
+    still = tmp_path / "still.csv"
+    run_cli("export", STATIC, "-o", still)
+    rows = np.loadtxt(still, delimiter=",", skiprows=1)
+    bump = (rows[:, 0] > 90) & (rows[:, 0] < 92)  # 2 s of 0.2 rad/s wobble in 180 s
+    rows[bump, 4] += 0.2 * np.sin(2 * np.pi * 2 * rows[bump, 0])
+    moved = tmp_path / "moved.csv"
+    np.savetxt(moved, rows, delimiter=",", fmt="%.9g", header=still.read_text().split("\n")[0],
+               comments="")
+    for path, expect in ((moved, True), (STATIC, False)):
+        summary = tmp_path / f"{path.stem}.summary.csv"
+        run_cli("report", path, "-o", tmp_path / f"{path.stem}.html", "--summary", summary)
+        with open(summary, newline="") as f:
+            table = list(csv.reader(f))
+        assert table[0] == ["source", "table", "name", "axis", "value", "unit", "note"]
+        noise = [r for r in table[1:] if r[1] == "noise"]
+        assert noise and all(len(r) == 7 for r in table)
+        html = (tmp_path / f"{path.stem}.html").read_text()
+        if expect:
+            assert all(r[6].startswith("the sensor moved (e.g. at t = 9") for r in noise), noise
+            assert "the sensor moved" in html
+        else:
+            assert all(r[6] == "" for r in noise) and "the sensor moved" not in html
+
+
+# ----------------------------------------------------------------------------- Ctrl-C
+def _main(capsys, *args) -> tuple[int, str, str]:
+    """`imucal ARGS` in this process, through the real error boundary."""
+    import sys
+
+    from imucal.cli import main
+
+    old = sys.argv
+    sys.argv = ["imucal", *map(str, args)]
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        sys.argv = old
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_ctrl_c_in_a_command_is_one_interrupted_line_with_exit_130(capsys, monkeypatch,
+                                                                   tmp_path):
+    """Typer turned Ctrl-C into a silent exit 130: the boundary's "interrupted" line was
+    never printed."""
+    import imucal.io.load
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(imucal.io.load, "load_imu_and_session", interrupted)
+    out = tmp_path / "x.csv"
+    code, stdout, err = _main(capsys, "export", STATIC, "-o", out)
+    assert code == 130 and stdout == ""
+    assert err == ("imucal: interrupted; no output is left half-written: each one is renamed "
+                   "into place only when complete\n")
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("duration", [None, "30"])
+def test_ctrl_c_in_a_capture_keeps_the_file_and_says_so(capsys, monkeypatch, tmp_path,
+                                                        duration):
+    """Ctrl-C is the stop button of an open-ended capture (exit 0, "stopped (Ctrl-C)"); one
+    that cuts short a --duration ends at the boundary: exit 130, the partial capture named."""
+    from imucal.device.sources import SimSource
+    from imucal.session.reader import read_session
+
+    real = SimSource.read
+    calls = {"n": 0}
+
+    def read(self, timeout=0.1):
+        calls["n"] += 1
+        if calls["n"] > 40:
+            raise KeyboardInterrupt
+        return real(self, timeout)
+
+    monkeypatch.setattr(SimSource, "read", read)
+    out = tmp_path / "c.mcap"
+    args = ["--duration", duration] if duration else []
+    code, stdout, err = _main(capsys, "capture", "--source", "sim", "--speed", "50", *args,
+                              "-o", out)
+    s = read_session(out)
+    assert not s.truncated and s.samples > 0
+    if duration is None:
+        assert code == 0 and "stopped (Ctrl-C)" in stdout and err == "", err
+    else:
+        assert code == 130 and f"{s.samples:,} samples" in stdout
+        assert err == (f"imucal: interrupted; the capture so far is saved in {out} "
+                       f"({s.samples:,} samples, {err.split(', ')[1].split(' of')[0]} of 30 s), "
+                       "a complete file\n"), err
+
+
+def test_ctrl_c_while_a_session_loads_does_not_hang_the_reader(monkeypatch):
+    """Ctrl-C while the reader's main thread waited for a chunk left that chunk's worker
+    waiting for its rows, and the exit hung in the thread pool's shutdown for ever."""
+    import threading
+
+    from imucal.session import reader
+
+    class Interrupting(threading.Event):
+        waits = 0
+
+        def wait(self, timeout=None):
+            if threading.current_thread() is runner:
+                Interrupting.waits += 1
+                if Interrupting.waits == 3:
+                    raise KeyboardInterrupt
+            return super().wait(timeout)
+
+    real_init = reader._ChunkJob.__init__
+
+    def init(self):
+        real_init(self)
+        self.parsed = Interrupting()
+
+    monkeypatch.setattr(reader._ChunkJob, "__init__", init)
+    monkeypatch.setattr(reader, "_GROUP_BYTES", 1)  # a chunk per worker task, as 1 kHz has
+    outcome: list[BaseException | None] = []
+
+    def load():
+        try:
+            reader.read_session(ROOT / "sample_logs" / "flight.mcap", warn=False)
+            outcome.append(None)
+        except BaseException as exc:  # noqa: BLE001 - what the load ended with
+            outcome.append(exc)
+
+    runner = threading.Thread(target=load, daemon=True)
+    runner.start()
+    runner.join(timeout=30)
+    assert not runner.is_alive(), "the load hangs after Ctrl-C"
+    assert len(outcome) == 1 and isinstance(outcome[0], KeyboardInterrupt)

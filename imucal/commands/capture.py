@@ -14,7 +14,7 @@ from rich.markup import escape
 
 from imucal.commands import _live
 from imucal.commands.common import RosImuFlag, console, warn
-from imucal.errors import ImucalError
+from imucal.errors import ImucalError, Interrupted
 from imucal.sim.scenarios import Scenario
 
 
@@ -185,22 +185,26 @@ def capture_cmd(
 
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
-        if guided_name == "warm-up":
-            say(f"Leave the sensor still (start it cold); recording until the temperature has "
-                f"changed by {target_span:g} °C or stops changing.")
-            stats = _warm_up_live(cap, src, target, target_span, duration,
-                                  lambda: stopping["flag"], ros_imu, observer)
-        elif guided_name is not None:
-            stats = cap.guided(src, target, guided_name, poses, samples_per_pose, say=say,
-                               stop=lambda: stopping["flag"], ros_imu=ros_imu,
-                               observer=observer)
-        else:
-            stats = _record_live(cap, src, target, duration, lambda: stopping["flag"], ros_imu,
-                                 observer)
-    finally:
-        signal.signal(signal.SIGTERM, old)
-        if view is not None:
-            _live.finish(view)
+        try:
+            if guided_name == "warm-up":
+                say(f"Leave the sensor still (start it cold); recording until the temperature "
+                    f"has changed by {target_span:g} °C or stops changing.")
+                stats = _warm_up_live(cap, src, target, target_span, duration,
+                                      lambda: stopping["flag"], ros_imu, observer)
+            elif guided_name is not None:
+                stats = cap.guided(src, target, guided_name, poses, samples_per_pose, say=say,
+                                   stop=lambda: stopping["flag"], ros_imu=ros_imu,
+                                   observer=observer)
+            else:
+                stats = _record_live(cap, src, target, duration, lambda: stopping["flag"],
+                                     ros_imu, observer)
+        finally:
+            signal.signal(signal.SIGTERM, old)
+            if view is not None:
+                _live.finish(view)
+    except KeyboardInterrupt:  # Ctrl-C outside the recording loop (which stops cleanly)
+        raise Interrupted(f"what was recorded is in {target}" if target.exists()
+                          else "nothing was recorded") from None
     if target != output:
         import os
 
@@ -209,7 +213,12 @@ def capture_cmd(
         held.close()
     for e in dict.fromkeys(stats.events):
         warn(e)
-    how = {"duration": "duration reached", "stopped": "stopped", "interrupted": "interrupted",
+    # Ctrl-C is the stop button of an open-ended capture; it cuts short one with an end (a
+    # --duration, the guided poses, a warm-up's span), and that is an interruption
+    cut_short = stats.ended_by == "interrupted" and (duration is not None or
+                                                     guided_name is not None)
+    how = {"duration": "duration reached", "stopped": "stopped",
+           "interrupted": "interrupted" if cut_short else "stopped (Ctrl-C)",
            "done": "all poses recorded"}.get(stats.ended_by, stats.ended_by)
     if stats.ended_by.startswith("device gone"):
         warn(f"the device disconnected ({stats.ended_by[13:]}); the file holds everything "
@@ -217,6 +226,12 @@ def capture_cmd(
     console.print(f"[green]wrote[/] {escape(str(output))}: {stats.samples:,} samples, "
                   f"{stats.dropped} "
                   f"dropped, {stats.overflows} FIFO overflow(s), {stats.poses} pose(s); {how}")
+    if cut_short:
+        planned = {"six-position": 6, "multi-position": poses}.get(guided_name or "")
+        of = (f", {stats.poses} of {planned} poses" if planned else
+              f", {stats.device_s:.1f} of {duration:g} s" if duration is not None else "")
+        raise Interrupted(f"the capture so far is saved in {output} ({stats.samples:,} "
+                          f"samples{of}), a complete file")
 
 
 CAPTURE_BOUNDS = {"baud": (1, 4_000_000), "duration": (0.001, 7 * 86400.0),

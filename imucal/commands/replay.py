@@ -10,7 +10,7 @@ import typer
 
 from imucal.commands import _live
 from imucal.commands.common import console, warn
-from imucal.errors import ImucalError
+from imucal.errors import ImucalError, Interrupted
 
 
 def replay_cmd(
@@ -55,13 +55,9 @@ def replay_cmd(
 
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
-        if wait:
-            console.print("waiting for a viewer to subscribe: connect Foxglove to the URL and "
-                          "open a panel that shows one of its topics (the layout "
-                          "docs/foxglove-layout.json has them all); --no-wait starts at once, "
-                          "Ctrl-C stops …")
-            view.wait_for_viewer(stop=lambda: stopping["flag"])
-        st = replay(s, view, speed, stop=lambda: stopping["flag"])
+        st = _run(view, s, speed, wait, stopping, replay)
+    except KeyboardInterrupt:
+        raise Interrupted(f"{session} is unchanged (a replay writes nothing)") from None
     finally:
         signal.signal(signal.SIGTERM, old)
         _live.finish(view, recording=False)
@@ -69,6 +65,17 @@ def replay_cmd(
         warn(f"replay {st.ended_by} after {st.samples:,} of {s.samples:,} samples")
     console.print(f"replayed {session}: {st.samples:,} samples, {st.device_s:.1f} s at "
                   f"{speed:g}× real time")
+
+
+def _run(view, s, speed: float, wait: bool, stopping: dict, replay):
+    """Wait for a viewer (unless not ``wait``), then replay the session into the view."""
+    if wait:
+        console.print("waiting for a viewer to subscribe: connect Foxglove to the URL and open "
+                      "a panel that shows one of its topics (the layout "
+                      "docs/foxglove-layout.json has them all); --no-wait starts at once, "
+                      "Ctrl-C stops …")
+        view.wait_for_viewer(stop=lambda: stopping["flag"])
+    return replay(s, view, speed, stop=lambda: stopping["flag"])
 
 
 def register(app) -> None:

@@ -779,10 +779,10 @@ class _Reader:
                                     jobs[next_chunk - len(group) + j] = (job, future)
                             job, future = jobs.pop(done_chunk)
                             done_chunk += 1
-                            job.parsed.wait()
                             copying.append(future)
                             targets: list[tuple[_Sink, int] | None] = []
-                            try:
+                            try:  # released whatever happens, Ctrl-C in the wait too: its
+                                job.parsed.wait()  # worker waits for it (or hangs the exit)
                                 if job.error is not None:
                                     raise job.error
                                 if job.note is not None:
