@@ -393,6 +393,7 @@ def test_ctrl_c_while_a_session_loads_does_not_hang_the_reader(monkeypatch):
 
     monkeypatch.setattr(reader._ChunkJob, "__init__", init)
     monkeypatch.setattr(reader, "_GROUP_BYTES", 1)  # a chunk per worker task, as 1 kHz has
+    monkeypatch.setattr(reader, "_PLANNED", False)  # the general path (others' layouts)
     outcome: list[BaseException | None] = []
 
     def load():

@@ -694,8 +694,12 @@ class _Reader:
                     (0, None, None, note)
 
         with ThreadPoolExecutor(max_workers=_PLANNED_WORKERS) as pool:
-            for future in [pool.submit(work) for _ in range(_PLANNED_WORKERS)]:
-                future.result()
+            try:
+                for future in [pool.submit(work) for _ in range(_PLANNED_WORKERS)]:
+                    future.result()
+            except BaseException:  # Ctrl-C here: the workers stop after their chunk, not at
+                stop.set()         # the end of the file
+                raise
         if stop.is_set():
             return False
         others = {}
