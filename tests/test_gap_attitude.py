@@ -44,10 +44,11 @@ def test_step_cap_keeps_every_ordinary_step():
     assert step_cap(10.0) == pytest.approx(0.2)  # a slow log: two periods
 
 
+@pytest.mark.parametrize("method", ["complementary", "quaternion", "smoother"])
 @pytest.mark.parametrize("gap_s", [10.0, 3600.0])
-def test_complementary_does_not_swing_after_a_gap(still, gap_s):
+def test_filters_do_not_swing_after_a_gap(still, gap_s, method):
     data, m = with_gap(still, gap_s)
-    r = fuse(data, fuse_settings("complementary"))
+    r = fuse(data, fuse_settings(method))
     assert data.truth_q is not None
     e = inclination_errors_deg(r.q, data.truth_q)
     assert e[m:m + 2 * int(data.rate_hz)].max() < 1.0, e[m:m + 400].max()
@@ -74,3 +75,15 @@ def test_no_gap_no_warning_and_no_change(still):
     np.testing.assert_array_equal(
         complementary(still.gyro, still.accel, still.t, 0.95, max_dt=cap),
         complementary(still.gyro, still.accel, still.t, 0.95))
+
+
+@pytest.mark.parametrize("tail", [1, 2, 5, 70])
+def test_smoother_takes_a_short_piece_after_a_gap(still, tail):
+    t = still.t.copy()
+    t[-tail:] += 100.0
+    data = dataclasses.replace(still, t=t)
+    r = fuse(data, fuse_settings("smoother"))
+    assert r.q.shape == (data.n, 4) and np.all(np.isfinite(r.q))
+    assert data.truth_q is not None
+    e = inclination_errors_deg(r.q, data.truth_q)
+    assert e[:-tail].max() < 1.0 and any("pieces" in n for n in r.notes)

@@ -56,3 +56,18 @@ def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray) -> Timebase:
         x *= slope
         return Timebase(x, slope, rms, True)
     return Timebase(y, slope, rms, False)
+
+
+GAP_EXTRAPOLATION_S = 0.05
+"""Across a gap in the samples the rotation is not measured: a filter integrates a sample's
+rate over at most this much of the interval before it (or two nominal periods, when longer;
+:func:`step_cap`) and takes the rest as unmeasured, so the accelerometer brings roll and
+pitch back within the filter's time constant. Extrapolating one sample's rate over a whole
+gap (a residual bias of 0.3 mrad/s over an hour's gap is 60°) is worse than no guess."""
+
+
+def step_cap(rate_hz: float) -> float:
+    """The longest interval, s, over which a sample's rate is integrated (see
+    :data:`GAP_EXTRAPOLATION_S`): never shorter than two nominal sample periods, so every
+    ordinary step, jitter included, is integrated whole."""
+    return max(GAP_EXTRAPOLATION_S, 2.0 / rate_hz) if rate_hz > 0 else np.inf

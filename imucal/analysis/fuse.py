@@ -315,9 +315,24 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
         q, bq = vqf_attitude(g - b, a, t, offline=s.offline)
         warnings += _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
         return FuseResult(s.method, q, bq + b, notes, warnings=warnings)
-    q, bq, sigma = smooth(g, a, t, fs, SmootherSettings(tau_s=s.tau_s), with_sigma=True,
-                          temp=data.temp)
+    settings = SmootherSettings(tau_s=s.tau_s)
+    pieces = gap_pieces(t, step_cap(fs))
+    if len(pieces) == 1:
+        q, bq, sigma = smooth(g, a, t, fs, settings, with_sigma=True, temp=data.temp)
+    else:  # each gap-free piece alone: the rotation across a gap links nothing
+        parts = [smooth(g[p], a[p], t[p], fs, settings, with_sigma=True,
+                        temp=None if data.temp is None else data.temp[p]) for p in pieces]
+        q, bq, sigma = (np.concatenate([part[i] for part in parts]) for i in range(3))
+        notes.append(f"smoothed in {len(pieces)} pieces between the gaps longer than "
+                     f"{step_cap(fs):g} s")
     return FuseResult("smoother", q, bq, notes, sigma, _calibration_check(data))
+
+
+def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
+    """The runs of samples between the gaps longer than ``cap_s`` (one slice when none)."""
+    cuts = np.flatnonzero(np.diff(t) > cap_s) + 1
+    edges = [0, *cuts.tolist(), len(t)]
+    return [slice(a, z) for a, z in zip(edges[:-1], edges[1:], strict=True) if z > a]
 
 
 def _calibration_check(data: ImuData) -> list[str]:

@@ -18,20 +18,7 @@ import numpy as np
 from imucal._numba import njit
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.tilt import tilt_angles
-
-GAP_EXTRAPOLATION_S = 0.05
-"""Across a gap in the samples the rotation is not measured: the filter integrates a sample's
-rate over at most this much of the interval before it (or two nominal periods, when longer;
-:func:`step_cap`) and takes the rest as unmeasured, so the accelerometer brings roll and pitch
-back within the time constant. Extrapolating one sample's rate over a whole gap (a residual
-bias of 0.3 mrad/s over an hour's gap is 60°) is worse than no guess."""
-
-
-def step_cap(rate_hz: float) -> float:
-    """The longest interval, s, over which a sample's rate is integrated (see
-    :data:`GAP_EXTRAPOLATION_S`): never shorter than two nominal sample periods, so every
-    ordinary step, jitter included, is integrated whole."""
-    return max(GAP_EXTRAPOLATION_S, 2.0 / rate_hz) if rate_hz > 0 else np.inf
+from imucal.algo.timebase import GAP_EXTRAPOLATION_S, step_cap  # noqa: F401 - re-exported
 
 
 def _dt(t: np.ndarray, max_dt: float | None = None) -> np.ndarray:

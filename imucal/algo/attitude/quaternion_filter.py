@@ -78,6 +78,7 @@ from imucal.algo import quaternion as quat
 from imucal.algo.quaternion_kernels import q_exp as _exp
 from imucal.algo.quaternion_kernels import q_mul as _mul
 from imucal.algo.quaternion_kernels import q_rotate as _rot
+from imucal.algo.timebase import step_cap
 from imucal.mpu6050 import G0
 
 
@@ -167,7 +168,8 @@ _TAU, _REST_MIN, _REST_TAU, _REST_SHORT, _REST_GYR, _REST_ACC = 5, 6, 7, 8, 9, 1
 _P0, _V, _W_MOTION, _W_VERT, _REST_CORR, _CLIP, _GATE2, _DIST, _G, _ESTIMATE = range(11, 21)
 _GATE_VAR, _DIST_MAX, _DIST_TAU, _DIST_MIN, _TURN, _GRACE, _SETTLE = 21, 22, 23, 24, 25, 26, 27
 _PC = 28
-_N_COEF = 29
+_STEP_CAP = 29
+_N_COEF = 30
 
 
 @dataclass(frozen=True)
@@ -207,6 +209,9 @@ class QuaternionCoefficients:
     estimate_bias: bool
     tempco_p0: float = 0.0
     """Prior variance of the temperature coefficient states, (rad/s/°C)²."""
+    step_cap_s: float = math.inf
+    """The longest interval a sample's rate is integrated over, s (timebase.step_cap: across
+    a gap the rest of the interval is unmeasured rotation, not the sample's rate)."""
 
     @classmethod
     def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray) -> QuaternionCoefficients:
@@ -231,7 +236,8 @@ class QuaternionCoefficients:
             disturbance_grace_s=s.disturbance_grace_s, turn_settle_s=s.turn_settle_s,
             gravity_mps2=s.gravity_mps2,
             estimate_bias=s.bias_estimation,
-            tempco_p0=math.radians(max(s.bias_tempco_dps_per_c, 0.0)) ** 2 / 3.0)
+            tempco_p0=math.radians(max(s.bias_tempco_dps_per_c, 0.0)) ** 2 / 3.0,
+            step_cap_s=step_cap(1.0 / dt) if dt > 0 else math.inf)
 
     def as_array(self) -> np.ndarray:
         a = np.zeros(_N_COEF)
@@ -248,6 +254,7 @@ class QuaternionCoefficients:
         a[_G], a[_ESTIMATE] = self.gravity_mps2, 1.0 if self.estimate_bias else 0.0
         a[_GATE_VAR] = self.rest_gate_var
         a[_PC] = self.tempco_p0
+        a[_STEP_CAP] = self.step_cap_s
         return a
 
 
@@ -582,8 +589,9 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         else:
             settle_time += dt
         # --- strapdown step: the sample's rate over the interval that ends at it
-        dw, dx, dy, dz = _exp((gyr[k, 0] - b[0]) * dt, (gyr[k, 1] - b[1]) * dt,
-                              (gyr[k, 2] - b[2]) * dt)
+        ds = dt if dt < coef[_STEP_CAP] else coef[_STEP_CAP]
+        dw, dx, dy, dz = _exp((gyr[k, 0] - b[0]) * ds, (gyr[k, 1] - b[1]) * ds,
+                              (gyr[k, 2] - b[2]) * ds)
         gw, gx, gy, gz = _mul(gw, gx, gy, gz, dw, dx, dy, dz)
         nrm = math.sqrt(gw * gw + gx * gx + gy * gy + gz * gz)
         gw, gx, gy, gz = gw / nrm, gx / nrm, gy / nrm, gz / nrm
@@ -806,7 +814,8 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                 x, P = snap_bias[0].copy(), snap_bias[1].copy()
                 b = x[:3] + x[3:] * th
         settle_time = 0.0 if was and not disturbed else settle_time + dt
-        q_g = quat.normalize(quat.multiply(q_g, quat.from_rotvec((gyr[k] - b) * dt)))
+        ds = min(dt, c.step_cap_s)
+        q_g = quat.normalize(quat.multiply(q_g, quat.from_rotvec((gyr[k] - b) * ds)))
         corr = None
         if c.tau_s > 0:
             if not disturbed:
