@@ -115,6 +115,10 @@ def test_csv_table_kind_knows_imucal_s_writers(tmp_path):
     text = (tmp_path / "s.csv").read_text().splitlines()
     (tmp_path / "spaced.csv").write_text(text[0].replace(",", ", ") + "\n" + "\n".join(text[1:]))
     assert csv_table_kind(tmp_path / "spaced.csv") == (SAMPLES_CSV, False)  # edited by hand
+    header = "t,ax,ay,az,gx,gy,gz\n# "  # a note whose ° the 64 KiB sniff cuts in two
+    cut = header + "x" * (65535 - len(header)) + "° C\n" + "0.01,0,0,9.8,0,0,0\n" * 3
+    (tmp_path / "cut.csv").write_text(cut, encoding="utf-8")
+    assert csv_table_kind(tmp_path / "cut.csv") == (SAMPLES_CSV, False)
     (tmp_path / "other.csv").write_text("time,x,y\n0.000000,1,2\n")
     assert csv_table_kind(tmp_path / "other.csv") is None
     assert csv_table_kind(SAMPLES / "flight.mcap") is None

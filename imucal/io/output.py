@@ -101,11 +101,8 @@ def csv_table_kind(path: str | Path) -> tuple[str, bool] | None:
             head = f.read(_SNIFF_BYTES)
     except OSError:
         return None
-    try:
-        text = head.decode("utf-8")
-    except UnicodeDecodeError:
-        return None
-    lines = text.split("\n")
+    text = head.decode("utf-8", errors="replace")  # a character the read cut is not a reason
+    lines = text.split("\n")  # to leave a recording unprotected
     if len(head) == _SNIFF_BYTES:
         lines = lines[:-1]  # the last one may be cut by the read
     rows = [ln.rstrip("\r") for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
