@@ -315,7 +315,15 @@ def test_flight_logs_are_inputs():
     last = proc.stderr.strip().splitlines()[-1]  # after the log's own damage warning
     assert last.startswith("imucal: error:") and "only 0.3 °C" in last and "10 °C" in last
     assert_one_line_error(run_cli("tempcal", logs / "sample_appended_multiple.ulg",
-                                  check=False), "no temperature channel", "--topic")
+                                  check=False), "sensor_combined: it logs no temperature",
+                          "--topic", "imucal info")
+    # a source whose temperature field reads 0.0 throughout is worded as not logged, and the
+    # advice is not the very source read (tester's F17)
+    tagged = logs / "sample_logging_tagged_and_default_params.ulg"
+    proc = run_cli("tempcal", tagged, "--topic", "sensor_accel", "--imu", "0", check=False)
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and "PX4: --topic sensor_accel" not in last, last
+    assert "sensor_accel" in last and ("not logged" in last or "no temperature" in last), last
 
 
 def test_refuses_motion(warm, tmp_path):
