@@ -183,6 +183,25 @@ def test_a_log_pyulog_stopped_reading_early_is_reported_read_in_part(tmp_path):
     for name in FLIGHT.glob("*.ulg"):  # and an intact log is not called read in part
         assert not any("in part" in w for w in read_log(name).log_info["warnings"]), name
 
+
+@needs_data
+def test_an_att_type_letter_of_the_same_size_falls_back_to_ahr2(tmp_path):
+    """ATT's Roll as 'C' instead of 'c' (unsigned: −1° reads 654.35°) decodes, but into angles
+    no attitude has: the reference is AHR2's, with a warning (it was ATT's, silently)."""
+    from imucal.logs import read_log
+
+    def edit(b: bytearray) -> None:
+        i = b.find(b"ATT\x00")
+        assert b[i + 4:i + 7] == b"Qcc" and b[i + 20:i + 40].startswith(b"TimeUS,DesRoll,Roll")
+        b[i + 6] ^= 0x20  # Roll 'c' -> 'C'
+
+    d = read_log(_edited(tmp_path, "test.BIN", "att.BIN", edit))
+    assert read_log(FLIGHT / "test.BIN").log_info["attitude"] == "ATT"
+    assert d.log_info["attitude"] == "AHR2"
+    text = " | ".join(d.log_info["warnings"])
+    assert "ATT (24 records" in text and "Roll values are beyond ±180°" in text, text
+
+
 # ------------------------------------------------------------------ bit flips, as properties
 import struct  # noqa: E402
 

@@ -204,6 +204,21 @@ def unusable(d: dict, numeric: tuple[str, ...], times: tuple[str, ...] = ()) -> 
     return None
 
 
+ANGLE_LIMITS_DEG = {"Roll": 180.0, "Pitch": 90.0, "Yaw": 360.0}
+"""|angle| no attitude reaches (ZYX Euler angles; ArduPilot's yaw is 0…360)."""
+
+
+def beyond_angles(d: dict) -> str | None:
+    """Euler angles beyond any attitude's (a damaged FMT type letter of the same size: 'c'
+    read as 'C', unsigned, turns −1° into 654.35°), or None."""
+    for c, lim in ANGLE_LIMITS_DEG.items():
+        v = np.asarray(d[c], float)
+        n = int(np.sum(np.abs(v) > lim + 0.5))
+        if n:
+            return f"{n} of its {v.size} {c} values are beyond ±{lim:g}°, which no attitude reaches"
+    return None
+
+
 SOURCE_TYPES = {"IMU": ("IMU", 0), "IMU2": ("IMU", 1), "IMU3": ("IMU", 2), "ACC": ("ACC", 0),
                 "ACC1": ("ACC", 0), "ACC2": ("ACC", 1), "ACC3": ("ACC", 2), "GYR": ("ACC", 0),
                 "GYR1": ("ACC", 0), "GYR2": ("ACC", 1), "GYR3": ("ACC", 2),
@@ -519,12 +534,13 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
     att = recs.get("ATT")
     ahr = recs.get("AHR2")
     euler = ("Roll", "Pitch", "Yaw")
-    att_why = unusable(att, euler, ("TimeUS",)) if att is not None else None
+    att_why = (unusable(att, euler, ("TimeUS",)) or beyond_angles(att)) if att is not None \
+        else None
     ahr_why = None
     if ahr is not None:
         ahr_why = unusable(ahr, ("Q1", "Q2", "Q3", "Q4"), ("TimeUS",))
         if ahr_why is not None and unusable(ahr, euler, ("TimeUS",)) is None:
-            ahr_why = None
+            ahr_why = beyond_angles(ahr)
     if att is not None and att_why is None:
         att_t = att["TimeUS"] * 1e-6
         att_q = frd_ned_to_sensor_enu(euler_deg_to_q(att["Roll"], att["Pitch"], att["Yaw"]))
