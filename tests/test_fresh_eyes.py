@@ -408,3 +408,16 @@ def test_ctrl_c_while_a_session_loads_does_not_hang_the_reader(monkeypatch):
     runner.join(timeout=30)
     assert not runner.is_alive(), "the load hangs after Ctrl-C"
     assert len(outcome) == 1 and isinstance(outcome[0], KeyboardInterrupt)
+
+
+def test_the_batch_report_table_fits_80_columns_with_its_long_names(monkeypatch, tmp_path):
+    """batch report's columns are the report's summary names (noise.accel_white.x …): they
+    fold at 80 columns, the numbers stay whole."""
+    monkeypatch.setenv("COLUMNS", "80")
+    files = [ROOT / "sample_logs" / n for n in ("static.mcap", "flight.mcap")]
+    proc = run_cli("batch", "report", *files, "--workers", "0", "--report-dir",
+                   tmp_path / "r")
+    table = [ln for ln in proc.stdout.splitlines() if ln[:1] in "┏┃┡│└"]
+    assert table and all(len(ln) <= 80 for ln in table), proc.stdout
+    assert "…" not in proc.stdout
+    assert any("0.004056" in ln for ln in table) and any("5.027" in ln for ln in table)

@@ -207,7 +207,7 @@ def display_groups(cols: list[tuple[str, str, float, str]]
     i = 0
     while i < len(cols):
         keys = [c[1] for c in cols[i:i + 3]]
-        if len(keys) == 3 and keys[0].endswith("_x") and keys == [
+        if len(keys) == 3 and keys[0].endswith(("_x", ".x")) and keys == [
                 keys[0][:-1] + a for a in XYZ]:
             groups.append(cols[i:i + 3])
             i += 3

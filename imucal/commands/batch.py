@@ -161,13 +161,22 @@ def _print(command: str, doc: dict[str, Any]) -> None:
     cols = display_columns(command, doc)
     title = (f"batch {command}: {len(doc['results'])} files, {len(doc['boards'])} boards, "
              f"{doc['failed']} failed")
-    t = _table(title, doc, [[c] for c in cols])
-    if console.measure(t, options=console.options.update_width(1 << 16)).maximum > console.width:
+    t, _least = _table(title, doc, [[c] for c in cols])
+    natural = console.measure(t, options=console.options.update_width(1 << 16)).maximum
+    if natural > console.width:
         # too wide for the terminal: each x/y/z triple in one cell, an axis a line, and the
-        # names folded, so every number stays whole (all digits: --json, -o summary.csv)
-        t = _table(title, doc, display_groups(cols))
-        t.caption = ("x / y / z one per line (a narrow terminal); every parameter at full "
-                     "precision: --json or -o summary.csv")
+        # names folded, so every number stays whole; the last columns go if that is not
+        # enough (every parameter at full precision: --json, -o summary.csv)
+        groups = display_groups(cols)
+        shown = len(groups)
+        t, least = _table(title, doc, groups)
+        while shown > 1 and least > console.width:
+            shown -= 1
+            t, least = _table(title, doc, groups[:shown])
+        left = sum(len(g) for g in groups[shown:])
+        t.caption = ("x / y / z one per line (a narrow terminal)"
+                     + (f"; {left} more column{'s' if left > 1 else ''} and" if left else
+                        ";") + " every parameter at full precision: --json or -o summary.csv")
         t.caption_justify = "left"
     console.print(t)
     for row in doc["results"]:
@@ -181,9 +190,16 @@ def _print(command: str, doc: dict[str, Any]) -> None:
         console.print("  no outliers across the boards (robust z within ±3.5)")
 
 
-def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, float, str]]]):
+_NAME_MIN = 8
+"""The narrowest the board and file columns fold to."""
+_NUMBER_MIN = 8
+"""A column of numbers in the narrow table is as wide as its widest number, at least this."""
+
+
+def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, float, str]]]
+           ) -> tuple[Table, int]:
     """The summary table, a column per group of display columns (one, or an x/y/z triple shown
-    one axis a line)."""
+    one axis a line), and the least width it fits in with every number whole."""
     from rich.text import Text
 
     flagged = {(o["board"], o["parameter"]) for o in doc["outliers"]}
@@ -205,18 +221,22 @@ def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, fl
             cells.append("\n".join(lines))
         rows.append([escape(board), escape(Path(row["file"]).name), *cells])
     t = Table(title=title, title_justify="left")
-    t.add_column("board", overflow="fold")
-    t.add_column("file", overflow="fold")
+    t.add_column("board", overflow="fold", min_width=_NAME_MIN)
+    t.add_column("file", overflow="fold", min_width=_NAME_MIN)
+    least = 1 + 2 * (_NAME_MIN + 3)  # a column: its text, 2 of padding, 1 of border
     for k, group in enumerate(groups):
-        label = group[0][0] if len(group) == 1 else group[0][0].replace(" x ", " ", 1) + \
-            " x/y/z"
-        widest = max([len(word) for word in label.split()] +
-                     [Text.from_markup(line).cell_len for r in rows
-                      for line in r[2 + k].split("\n")])
-        t.add_column(label, justify="right", min_width=widest)  # numbers never cut
+        label = group[0][0]
+        if len(group) > 1:
+            label = (label[:-2] if label.endswith((".x", "_x")) else
+                     label.replace(" x ", " ", 1)) + " x/y/z"
+        widest = max([_NUMBER_MIN] + [Text.from_markup(line).cell_len for r in rows
+                                      for line in r[2 + k].split("\n")])
+        t.add_column(label, justify="right", width=widest,  # numbers never cut; the name
+                     overflow="fold")  # folds
+        least += widest + 3
     for r in rows:
         t.add_row(*r)
-    return t
+    return t, least
 
 
 def register(app) -> None:
