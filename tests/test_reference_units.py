@@ -66,9 +66,14 @@ def test_damaged_session_truth_gets_the_coverage_warning(flight, tmp_path):
         assert summary is not None
         truth = [c.id for c in summary.channels.values() if c.topic == "/imucal/truth"]
         chunks = [c for c in summary.chunk_indexes if truth[0] in c.message_index_offsets]
-    assert len(chunks) >= 3
+    assert chunks
     raw = bytearray(flight.read_bytes())
-    raw[chunks[0].chunk_start_offset] ^= 0xFF  # the first truth chunk's opcode
+    # scramble the middle of the first truth chunk's compressed records: the blocks there
+    # fail their checks and their messages are lost (the rest of the chunk is salvaged)
+    c = chunks[0]
+    a, z = c.chunk_start_offset, c.chunk_start_offset + c.chunk_length
+    for i in range(a + (z - a) // 4, a + 3 * (z - a) // 4, 97):
+        raw[i] ^= 0x5A
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(raw))
     code, out, err = fuse_json(damaged)
