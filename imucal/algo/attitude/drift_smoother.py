@@ -198,19 +198,29 @@ def dilate(mask: np.ndarray, r: int) -> np.ndarray:
 
 
 def _lowpass_i(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
-               bias: np.ndarray, tau_s: float, leave_out: np.ndarray
+               bias: np.ndarray | None, tau_s: float, leave_out: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
-    """Frame I (q_i, N×4) of the gyro less ``bias`` and the accelerometer's direction in it,
-    low-passed forward and backward (N×3, unit), turns interpolated over."""
+    """Frame I (q_i, N×4) of the gyro less ``bias`` (None: the gyro as it is, without an N×3
+    copy) and the accelerometer's direction in it, low-passed forward and backward (N×3,
+    unit), turns interpolated over."""
     from imucal.algo.attitude.smoother import lowpass_two_way
 
-    q_i = strapdown(gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    q_i = strapdown(gyro if bias is None else gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
     a_i = kernels.rotate(q_i, accel)
     if leave_out.any() and not leave_out.all():
         keep = ~leave_out
         a_i = np.stack([np.interp(t, t[keep], a_i[keep, c]) for c in range(3)], axis=1)
+        del keep
     lp = lowpass_two_way(a_i, rate_hz, tau_s)
-    return q_i, lp / np.maximum(np.linalg.norm(lp, axis=1, keepdims=True), 1e-12)
+    nrm = np.maximum(np.linalg.norm(lp, axis=1, keepdims=True), 1e-12)
+    n = len(lp)
+    if lp is not a_i and a_i.flags.c_contiguous and abs(lp.strides[0]) == 8 \
+            and abs(lp.strides[1]) == 8 * n:
+        # the filter's output is column-major, and so was the quotient (its layout decides
+        # the order in which u.mean adds): into a_i's memory, no longer needed, laid out the
+        # same way — no N×3 temporary (issue 19 item 5)
+        return q_i, np.divide(lp, nrm, out=a_i.reshape(-1).reshape(3, n).T)
+    return q_i, lp / nrm
 
 
 def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
@@ -276,16 +286,19 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     n_rest = np.array([int(rest[a:z].sum()) for a, z in zip(lo, hi, strict=True)])
     rest_nodes = np.flatnonzero(n_rest >= max(3, s.rest_min_s * rate_hz))
     acc_ok = clean[nodes]
-    sigma = np.tile(c_sigma0, (n, 1))
     # the linearisation: c's trajectory and the constants so far (each run estimates the
     # corrections to them, with the priors kept on the totals: the guess and zero)
     c_lin = b.copy()
     p_lin = np.zeros(n_p)
     scale = np.zeros((3, 3))
     sig_a = s.accel_sigma0_rad
+    # memory (issue 19 item 5): what is N-long is freed as soon as it is used, computed in
+    # place, and summed node block by node block; every sum adds in the order it did
     for _ in range(s.iterations):
-        w_b = (gyro - b) - (gyro - b) @ scale.T  # the rate with the bias and scale found
-        q_i, u = _lowpass_i(w_b, accel, t, rate_hz, np.zeros(3), tau_s, leave_out)
+        w_b = gyro - b  # the rate with the bias and scale found: (gyro − b) − (gyro − b)·Sᵀ
+        del b
+        w_b -= w_b @ scale.T
+        q_i, u = _lowpass_i(w_b, accel, t, rate_hz, None, tau_s, leave_out)
         v0 = u.mean(axis=0)
         v0 /= np.linalg.norm(v0)
         e1 = np.cross(v0, [1.0, 0.0, 0.0] if abs(v0[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -293,10 +306,10 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         ph = np.stack([e1, np.cross(v0, e1)])
         h_theta = -ph @ _skew(v0)  # y = ph·(θ × v0) = −ph·[v0]×·θ
         y_acc = u[nodes] @ ph.T
+        del u
         # θ between nodes: ∫R_i dt·c, ∫R_i·ΔT dt·k, ∫R_i[:, i]·ω_j dt·S_ij
-        cols = [np.ones(n)] + ([d_temp] if i_k is not None else []) \
-            + ([w_b[:, 0], w_b[:, 1], w_b[:, 2]] if i_s is not None else [])
-        sums = drift_sums(q_i, dt, np.stack(cols, axis=1), nodes)
+        sums = _block_drift_sums(q_i, dt, w_b, d_temp if i_k is not None else None,
+                                 i_s is not None, nodes)
         mc = sums[:, 0]
         F = np.tile(np.eye(ns), (J - 1, 1, 1))
         F[:, 0:3, 3:6] = mc
@@ -331,6 +344,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
             n_eff = max(1.0, len(sel) / max(1.0, 0.1 * rate_hz))
             rest_meas[jr] = (H, g.mean(axis=0), np.diag(np.maximum(g.var(axis=0) / n_eff,
                                                                    1e-12)))
+        del w_b, q_i
         h_acc = np.zeros((2, ns))
         h_acc[:, 0:3] = h_theta
         x0 = np.zeros(ns)
@@ -359,14 +373,45 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
             for j in range(J):
                 xs[j, 3:6] += Ps[j, 3:6, 6:] @ np.linalg.solve(Ps[j, 6:, 6:], dp)
             p_lin = kept
-        c_lin = c_lin + np.stack([np.interp(t, tn, xs[:, 3 + c]) for c in range(3)], axis=1)
-        var = np.stack([np.interp(t, tn, Ps[:, 3 + c, 3 + c]) for c in range(3)], axis=1)
+        for c in range(3):  # column by column: the same sums, no N×3 temporaries
+            c_lin[:, c] += np.interp(t, tn, xs[:, 3 + c])
         b = c_lin.copy()
         if i_k is not None:
-            b += d_temp[:, None] * p_lin[None, 0:3]
-            var += d_temp[:, None] ** 2 * np.diagonal(Ps[-1, 6:9, 6:9])[None]
+            for c in range(3):
+                b[:, c] += d_temp * p_lin[c]
         if i_s is not None:
             j_s = i_s - 6
             scale = p_lin[j_s:j_s + 9].reshape(3, 3)
-        sigma = np.sqrt(var)
+    # the σ of the last run (the only one returned)
+    sigma = np.empty((n, 3))
+    for c in range(3):
+        sigma[:, c] = np.interp(t, tn, Ps[:, 3 + c, 3 + c])
+        if i_k is not None:
+            sigma[:, c] += d_temp ** 2 * np.diagonal(Ps[-1, 6:9, 6:9])[c]
+    np.sqrt(sigma, out=sigma)
     return b, sigma, scale
+
+
+def _block_drift_sums(q: np.ndarray, dt: np.ndarray, w_b: np.ndarray,
+                      d_temp: np.ndarray | None, scale: bool, nodes: np.ndarray,
+                      block: int = 65536) -> np.ndarray:
+    """:func:`drift_sums` of the weight columns 1, ΔT (``d_temp``, when given) and the rate's
+    three axes (``w_b``, with ``scale``), built a block of about ``block`` samples at a time
+    (the N×W stack cost 40 B per sample; issue 19 item 5): each step's sum is the kernel's
+    own, over the same samples in the same order."""
+    n_w = 1 + (d_temp is not None) + 3 * scale
+    out = np.empty((len(nodes) - 1, n_w, 3, 3))
+    nodes = np.asarray(nodes, np.int64)
+    j0 = 0
+    while j0 < len(nodes) - 1:
+        j1 = j0 + 1
+        while j1 < len(nodes) - 1 and nodes[j1 + 1] - nodes[j0] <= block:
+            j1 += 1
+        a, z = int(nodes[j0]), int(nodes[j1])
+        cols = [np.ones(z - a)] + ([d_temp[a:z]] if d_temp is not None else []) \
+            + ([w_b[a:z, 0], w_b[a:z, 1], w_b[a:z, 2]] if scale else [])
+        _drift_sums(np.ascontiguousarray(q[a:z], float), np.ascontiguousarray(dt[a:z], float),
+                    np.ascontiguousarray(np.stack(cols, axis=1), float), nodes[j0:j1 + 1] - a,
+                    out[j0:j1])
+        j0 = j1
+    return out
