@@ -44,7 +44,6 @@ from imucal.algo.attitude.gyro_integration import strapdown
 from imucal.algo.attitude.offline_bias import still_start
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
-    quaternion_filter,
     run_quaternion_filter,
     turn_mask,
 )
@@ -76,11 +75,15 @@ DEFAULT_SMOOTHER = SmootherSettings()
 
 
 def _unit_mean(a: np.ndarray, b: np.ndarray, w: float | np.ndarray) -> np.ndarray:
+    """((1 − w)·a + w·b) normalised row by row (N×3), computed in a's memory: a and b (both
+    the caller's temporaries) are overwritten (no N×3 temporaries; issue 19 item 5)."""
     w = np.asarray(w, float)
     if w.ndim:
         w = w[:, None]
-    u = (1 - w) * a + w * b
-    return u / np.linalg.norm(u, axis=1, keepdims=True)
+    np.multiply(1 - w, a, out=a)
+    np.multiply(w, b, out=b)
+    np.add(a, b, out=a)
+    return np.divide(a, np.linalg.norm(a, axis=1, keepdims=True), out=a)
 
 
 def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -127,19 +130,44 @@ def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: flo
     b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
     fwd = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
                                 s0, temp=temp)
+    # memory (issue 19 item 5): the passes' attitudes are not needed here, and the
+    # combination is computed in place, with the same operations as
+    # bias = (wf·b_f + wb·b_b)/(wf + wb), wf = 1/σ_f², wb = 1/σ_b², σ = 1/√(wf + wb)
+    f_bias, wf, f_rest, f_turn = fwd.bias, fwd.bias_sigma, fwd.rest, fwd.turning
+    del fwd
     gr, tr = _reverse(gyro, t)
     ar = accel[::-1]
     b1, s1 = still_start(gr, ar, rate_hz) or (None, None)
     bwd = run_quaternion_filter(gr, ar, tr, initial_attitude(ar, rate_hz), s.bias, b1, s1,
                                 temp=None if temp is None else np.asarray(temp)[::-1])
+    del gr, ar
+    turns = turn_mask(f_turn, t, s.bias) | turn_mask(bwd.turning, tr, s.bias)[::-1]
+    rest = f_rest | bwd.rest[::-1]
+    del f_turn, f_rest
     # the backward pass's bias at reversed sample j belongs to the step that ends at k = N−1−j,
     # whose reading is sample k+1: shift back by one, and turn the sign
-    bb = -np.vstack([bwd.bias[::-1][1:], bwd.bias[:1]])
-    sb = np.vstack([bwd.bias_sigma[::-1][1:], bwd.bias_sigma[:1]])
-    wf, wb = 1.0 / fwd.bias_sigma ** 2, 1.0 / sb ** 2
-    bias = (wf * fwd.bias + wb * bb) / (wf + wb)
-    turns = turn_mask(fwd.turning, t, s.bias) | turn_mask(bwd.turning, tr, s.bias)[::-1]
-    return bias, 1.0 / np.sqrt(wf + wb), turns, fwd.rest | bwd.rest[::-1], b0
+    n = len(t)
+    bb = np.empty((n, 3))
+    bb[:-1] = bwd.bias[::-1][1:]
+    bb[-1] = bwd.bias[0]
+    np.negative(bb, out=bb)
+    wb = np.empty((n, 3))
+    wb[:-1] = bwd.bias_sigma[::-1][1:]
+    wb[-1] = bwd.bias_sigma[0]
+    del bwd
+    for w in (wf, wb):
+        np.square(w, out=w)
+        np.divide(1.0, w, out=w)
+    np.multiply(wf, f_bias, out=f_bias)
+    np.multiply(wb, bb, out=bb)
+    np.add(f_bias, bb, out=f_bias)
+    del bb
+    np.add(wf, wb, out=wf)
+    del wb
+    np.divide(f_bias, wf, out=f_bias)
+    np.sqrt(wf, out=wf)
+    np.divide(1.0, wf, out=wf)
+    return f_bias, wf, turns, rest, b0
 
 
 def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
@@ -152,7 +180,11 @@ def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
     if leave_out is not None and leave_out.any() and not leave_out.all():
         keep = ~leave_out
         a_i = np.stack([np.interp(t, t[keep], a_i[keep, c]) for c in range(3)], axis=1)
-    return kernels.align_vertical(q_i, np.ascontiguousarray(lowpass_two_way(a_i, rate_hz, tau_s)))
+        del keep
+    lp = lowpass_two_way(a_i, rate_hz, tau_s)
+    del a_i  # before the contiguous copy (issue 19 item 5)
+    lp = np.ascontiguousarray(lp)
+    return kernels.align_vertical(q_i, lp)
 
 
 def lowpass_two_way(x: np.ndarray, rate_hz: float, tau_s: float) -> np.ndarray:
@@ -201,17 +233,22 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
     """Average vertical of the quaternion filter run forward and backward in time, weighted
     by :func:`pass_weights`."""
     qs = QuaternionFilterSettings(tau_s=tau_s)
-    qf, _, _ = quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), qs, bias=bias)
+    qf = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), qs,
+                               bias=bias).q
     rev = slice(None, None, -1)
     gr, tr = _reverse(gyro, t)
     br, _ = _reverse(bias, t)
-    qb, _, _ = quaternion_filter(gr, accel[rev], tr, initial_attitude(accel[rev], rate_hz), qs,
-                                 bias=br)
+    qb = run_quaternion_filter(gr, accel[rev], tr, initial_attitude(accel[rev], rate_hz), qs,
+                               bias=br).q
+    del br  # memory: what is N-long goes as soon as it is used (issue 19 item 5)
     wb = pass_weights(t, still_start(gyro, accel, rate_hz) is not None,
                       still_start(gr, accel[rev], rate_hz) is not None, tau_s)
+    del gr, tr
     # one layout per kernel: a reversed view would compile up_in_sensor a second time
-    u = _unit_mean(kernels.up_in_sensor(qf),
-                   kernels.up_in_sensor(np.ascontiguousarray(qb[rev])), wb)
+    up_b = kernels.up_in_sensor(np.ascontiguousarray(qb[rev]))
+    del qb
+    u = _unit_mean(kernels.up_in_sensor(qf), up_b, wb)
+    del up_b, wb
     return kernels.turn_vertical(qf, u)
 
 
@@ -242,7 +279,8 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
         return 0.0
     q_i = strapdown(gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
     a_i = kernels.rotate(q_i, accel)
-    u = a_i / np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9)
+    # in a_i's memory (rotate's output, C-contiguous, the quotient's layout): issue 19 item 5
+    u = np.divide(a_i, np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9), out=a_i)
     m = u.mean(axis=0)
     if not np.linalg.norm(m) > 0:
         return 0.0
@@ -251,10 +289,17 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(m, e1)
     x = np.stack([u @ e1, u @ e2], axis=1)
+    del u, a_i
     seg = min(n, int(60.0 * rate_hz))
     f, px = signal.welch(x, fs=rate_hz, nperseg=seg, axis=0)
+    del x
     w_i = kernels.rotate(q_i, gyro - bias)  # the rate in frame I; about its vertical m
-    w_h = w_i - (w_i @ m)[:, None] * m       # it turns frame I about the vertical: no tilt
+    del q_i
+    p_m = w_i @ m
+    w_h = w_i  # less its part about the vertical m, in place: it turns frame I, no tilt
+    for c in range(3):
+        w_h[:, c] -= p_m * m[c]
+    del p_m
     _, pg = signal.welch(w_h, fs=rate_hz, nperseg=seg, axis=0)
     w = 2.0 * math.pi * f[1:]
     sx = px[1:].sum(axis=1)
@@ -289,6 +334,9 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
             settings.bias.bias_forgetting_s))
     if w > 0:
         q_fb = forward_backward(gyro, accel, t, rate_hz, bias, settings.tau_s)
-        u = _unit_mean(kernels.up_in_sensor(q), kernels.up_in_sensor(q_fb), w)
+        up_fb = kernels.up_in_sensor(q_fb)
+        del q_fb
+        u = _unit_mean(kernels.up_in_sensor(q), up_fb, w)
+        del up_fb
         q = kernels.turn_vertical(q, u)
     return (q, bias, sigma) if with_sigma else (q, bias)
