@@ -246,9 +246,9 @@ def check_temperature(data: ImuData, min_span_c: float) -> tuple[np.ndarray, flo
     t = data.temp
     if t is None or not np.any(np.isfinite(t)) or np.nanmax(t) == np.nanmin(t):
         if data.log_info is not None:
-            constant = t is not None and bool(np.any(np.isfinite(t)))
             detail = (f"its temperature reads {float(np.nanmax(t)):g} °C in every sample (not "
-                      "logged)" if constant else "it logs no temperature")
+                      "logged)" if t is not None and np.any(np.isfinite(t))
+                      else "it logs no temperature")
             raise ImucalError(f"{what}: the source {data.source or 'read'}: {detail}; choose "
                               "one that logs it with --topic / --imu (`imucal info "
                               f"{what}` lists each source and whether it has a temperature)")
