@@ -126,6 +126,10 @@ def _ulog_temperature(b: bytearray) -> None:
     b[b.find(b"temperature", b.find(b"sensor_accel:"))] ^= 0x20
 
 
+def _ulog_undecodable(b: bytearray) -> None:  # 't' -> 0xf4: pyulog drops the byte
+    b[b.find(b"timestamp_sample", b.find(b"sensor_accel:"))] ^= 0x80
+
+
 @needs_data
 @pytest.mark.parametrize(("src", "edit", "source", "needles"), [
     ("test.BIN", _fmt_char, "IMU2[1]",
@@ -137,7 +141,9 @@ def _ulog_temperature(b: bytearray) -> None:
     ("sample_log_small.ulg", _ulog_subscription, "sensor_accel+sensor_gyro[0]",
      ["sensor_combined (1298 messages)", "its subscription names it 'sensor_combinef'"]),
     ("sample_log_small.ulg", _ulog_temperature, "sensor_combined",
-     ["sensor_accel[0]: no temperature field ('Temperature', one bit from it, instead)"]),
+     ["sensor_accel[0]: no temperature field ('Temperature' instead, a damaged spelling"]),
+    ("sample_log_small.ulg", _ulog_undecodable, "sensor_combined",
+     ["sensor_accel[0]: no timestamp_sample field ('imestamp_sample' instead"]),
 ])
 def test_damaged_definitions_are_named(tmp_path, src, edit, source, needles):
     from imucal.logs import read_log

@@ -166,8 +166,12 @@ def one_bit_apart(a: str, b: str) -> bool:
 
 
 def near_name(want: str, names) -> str | None:
-    """The first of ``names`` one bit from ``want`` (a damaged spelling of it), or None."""
-    return next((n for n in names if one_bit_apart(want, n)), None)
+    """The first of ``names`` that is a damaged spelling of ``want``: one bit from it, or it
+    without one character (pyulog drops a byte that does not decode: 't' with its top bit
+    set), or None."""
+    return next((n for n in names if one_bit_apart(want, n) or (
+        len(n) == len(want) - 1 and any(want[:i] + want[i + 1:] == n
+                                        for i in range(len(want))))), None)
 
 
 def _damage_listing(lost: list[LostSource]) -> str:

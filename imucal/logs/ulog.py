@@ -340,9 +340,9 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         bases = {k.split("[")[0] for k in d}
         for f in OPTIONAL.get(topic, ()):
             if f not in d and (near := near_name(f, bases)) is not None:
-                warns.append(f"{topic}[{inst}]: no {f} field ({near!r}, one bit from it, "
-                             "instead) in its format definition (damaged definition?): read "
-                             "without it")
+                warns.append(f"{topic}[{inst}]: no {f} field ({near!r} instead, a damaged "
+                             "spelling of it) in its format definition (damaged definition?): "
+                             "read without it")
     for topic in ("sensor_combined", "vehicle_attitude", "sensor_selection"):
         insts = sorted(i for t, i in data if t == topic)
         if insts and insts[0] != 0:  # PX4 logs these once, as instance 0
