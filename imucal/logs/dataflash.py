@@ -210,12 +210,15 @@ ANGLE_LIMITS_DEG = {"Roll": 180.0, "Pitch": 90.0, "Yaw": 360.0}
 
 def beyond_angles(d: dict) -> str | None:
     """Euler angles beyond any attitude's (a damaged FMT type letter of the same size: 'c'
-    read as 'C', unsigned, turns −1° into 654.35°), or None."""
+    read as 'C', unsigned, turns −1° into 654.35°; a yaw 'C' read as 'c' turns 350° into
+    −305.36°), or None."""
     for c, lim in ANGLE_LIMITS_DEG.items():
         v = np.asarray(d[c], float)
-        n = int(np.sum(np.abs(v) > lim + 0.5))
+        low = 0.0 if c == "Yaw" else -lim  # ArduPilot logs yaw wrapped to 0…360
+        n = int(np.sum((v < low - 0.5) | (v > lim + 0.5)))
         if n:
-            return f"{n} of its {v.size} {c} values are beyond ±{lim:g}°, which no attitude reaches"
+            span = "0…360" if c == "Yaw" else f"±{lim:g}"
+            return f"{n} of its {v.size} {c} values are beyond {span}°, which no attitude reaches"
     return None
 
 
