@@ -137,7 +137,9 @@ def _finite_numbers(application: typer.Typer) -> None:
     before it reads anything, as a usage error: one line, exit code 2."""
     import functools
 
-    for info in application.registered_commands:
+    apps = [application, *(g.typer_instance for g in application.registered_groups
+                           if g.typer_instance is not None)]
+    for info in (i for app in apps for i in app.registered_commands):
         callback = info.callback
         if callback is None or getattr(callback, "imucal_finite", False):
             continue

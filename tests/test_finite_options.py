@@ -18,7 +18,7 @@ from imucal.sim.simulator import SimSettings, WarmupSettings
 ROOT = Path(__file__).resolve().parents[1]
 SESSION = ROOT / "sample_logs" / "multi_position.mcap"
 
-POSITIONAL = {"simulate": ["static"], "batch": ["drift", str(ROOT / "sample_logs")],
+POSITIONAL = {"simulate": ["static"],
               "capture": ["--source", "sim"]}
 """Arguments a command needs before its options (the others take the session)."""
 
@@ -37,12 +37,20 @@ def run_cli(capsys, args: list[str]) -> tuple[int, str]:
 
 
 def float_options() -> list[tuple[str, str]]:
-    """(command, flag) for every option of every command that takes a float."""
+    """(command, flag) for every option of every command (and of every batch subcommand,
+    as "batch NAME") that takes a float."""
     import typer
 
     group = typer.main.get_command(build_app())
-    found = []
+    commands = []
     for name, command in group.commands.items():  # type: ignore[attr-defined]
+        subs = getattr(command, "commands", None)
+        if subs:
+            commands += [(f"{name} {sub}", c) for sub, c in subs.items()]
+        else:
+            commands.append((name, command))
+    found = []
+    for name, command in commands:
         for param in command.params:
             desc = getattr(param, "type_descriptor", None)
             flags = [o for o in param.opts if o.startswith("--")]
@@ -57,14 +65,19 @@ OPTIONS = float_options()
 
 def test_the_commands_have_float_options():
     commands = {c for c, _ in OPTIONS}
-    assert {"calibrate", "drift", "fuse", "simulate", "tempcal"} <= commands
+    assert {"calibrate", "drift", "fuse", "simulate", "tempcal", "batch fuse"} <= commands
     assert ("calibrate", "--heading") in OPTIONS and ("simulate", "--scale-tempco") in OPTIONS
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
 @pytest.mark.parametrize(("command", "flag"), OPTIONS)
 def test_every_float_option_refuses_non_finite(capsys, tmp_path, command, flag, value):
-    args = [command, *POSITIONAL.get(command, [str(SESSION)]), f"{flag}={value}"]
+    words = command.split()
+    if words[0] == "batch":
+        positional = [str(ROOT / "sample_logs")]
+    else:
+        positional = POSITIONAL.get(command, [str(SESSION)])
+    args = [*words, *positional, f"{flag}={value}"]
     if command in ("simulate", "capture", "export", "report", "demo", "repair", "import"):
         args += ["-o", str(tmp_path / "out.x")]
     code, err = run_cli(capsys, args)
