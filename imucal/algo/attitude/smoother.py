@@ -90,7 +90,8 @@ def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gyro and times for a pass backward in time: in reversed time the step that ends at
     sample k starts at k+1, whose reading covers it, and turns the other way."""
     g_next = np.vstack([gyro[1:], gyro[-1:]])
-    return -g_next[::-1], (t[-1] - t)[::-1]
+    # contiguous times: the filter would copy a reversed view (memory, issue 19 item 5)
+    return -g_next[::-1], np.ascontiguousarray((t[-1] - t)[::-1])
 
 
 def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
@@ -233,20 +234,22 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
     """Average vertical of the quaternion filter run forward and backward in time, weighted
     by :func:`pass_weights`."""
     qs = QuaternionFilterSettings(tau_s=tau_s)
-    qf = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), qs,
-                               bias=bias).q
+    # memory (issue 19 item 5): the backward pass first, kept only as its vertical, then the
+    # forward one; what is N-long goes as soon as it is used
     rev = slice(None, None, -1)
     gr, tr = _reverse(gyro, t)
-    br, _ = _reverse(bias, t)
+    still_last = still_start(gr, accel[rev], rate_hz) is not None
+    br = _reverse(bias, t)[0]
     qb = run_quaternion_filter(gr, accel[rev], tr, initial_attitude(accel[rev], rate_hz), qs,
                                bias=br).q
-    del br  # memory: what is N-long goes as soon as it is used (issue 19 item 5)
-    wb = pass_weights(t, still_start(gyro, accel, rate_hz) is not None,
-                      still_start(gr, accel[rev], rate_hz) is not None, tau_s)
-    del gr, tr
-    # one layout per kernel: a reversed view would compile up_in_sensor a second time
-    up_b = kernels.up_in_sensor(np.ascontiguousarray(qb[rev]))
+    del br, gr, tr
+    # row by row, so reversing the vertical is reversing the attitude (qb itself keeps the
+    # one layout up_in_sensor is compiled for)
+    up_b = kernels.up_in_sensor(qb)[rev]
     del qb
+    qf = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), qs,
+                               bias=bias).q
+    wb = pass_weights(t, still_start(gyro, accel, rate_hz) is not None, still_last, tau_s)
     u = _unit_mean(kernels.up_in_sensor(qf), up_b, wb)
     del up_b, wb
     return kernels.turn_vertical(qf, u)
@@ -326,16 +329,20 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     accel = np.asarray(accel, float)
     t = np.asarray(t, float)
     bias, sigma, turns, scale = _offline_bias(gyro, accel, t, rate_hz, settings, temp)
-    q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s, turns)
     w = settings.weight_fb
     if w is None:
         w = min(settings.weight_fb_max, blend_weight(
             gyro, accel, t, rate_hz, bias, settings.tau_s, settings.gyro_scale_sigma, sigma,
             settings.bias.bias_forgetting_s))
+    # the forward–backward estimate's vertical before the zero-phase attitude, which is
+    # then not held while the filter runs both ways (memory, issue 19 item 5)
+    up_fb = None
     if w > 0:
         q_fb = forward_backward(gyro, accel, t, rate_hz, bias, settings.tau_s)
         up_fb = kernels.up_in_sensor(q_fb)
         del q_fb
+    q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s, turns)
+    if up_fb is not None:
         u = _unit_mean(kernels.up_in_sensor(q), up_fb, w)
         del up_fb
         q = kernels.turn_vertical(q, u)
