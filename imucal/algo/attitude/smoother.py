@@ -113,6 +113,7 @@ def _offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: f
         return bias, sigma, turns, np.zeros((3, 3))
     qs = s.bias
     guess = b0 if b0 is not None else np.median(bias, axis=0)
+    del bias, sigma  # not held while the drift smoother runs (memory, issue 19 item 5)
     b, sg, scale = drift_bias(gyro, accel, t, rate_hz, guess, rest, turns, s.tau_s,
                        np.full(3, math.radians(qs.bias_sigma_init_dps)),
                           math.radians(qs.bias_tempco_dps_per_c), temp, s.drift)
