@@ -52,6 +52,24 @@ def run_cli(*args: str, check: bool = True, stdin: str | None = None) -> subproc
     return proc
 
 
+def run_in_process(capsys, *args) -> tuple[int, str, str]:
+    """`imucal ARGS` in this process through the real error boundary (fast: no interpreter
+    start-up): (exit code, stdout, stderr)."""
+    from imucal.cli import main
+
+    old = sys.argv
+    sys.argv = ["imucal", *map(str, args)]
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        sys.argv = old
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
 def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
     assert proc.returncode != 0, proc.stdout
     assert "Traceback" not in proc.stderr, proc.stderr

@@ -12,25 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_in_process
 
 from imucal.sim.simulator import SimSettings, simulate
 
 
 def cli(capsys, *args) -> tuple[int, str, str]:
     """Run `imucal ARGS` in this process through the real error boundary."""
-    from imucal.cli import main
-
-    old = sys.argv
-    sys.argv = ["imucal", *map(str, args)]
-    try:
-        main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    finally:
-        sys.argv = old
-    out, err = capsys.readouterr()
-    return code, out, err
+    return run_in_process(capsys, *args)
 
 
 @pytest.fixture(scope="module")

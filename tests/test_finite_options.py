@@ -5,13 +5,13 @@ result holding a NaN (a calibration with a null gyro bias) or an internal error.
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_in_process
 
 from imucal.analysis.calibrate_settings import CalibrationSettings
-from imucal.cli import build_app, main
+from imucal.cli import build_app
 from imucal.errors import ImucalError
 from imucal.sim.simulator import SimSettings, WarmupSettings
 
@@ -24,16 +24,8 @@ POSITIONAL = {"simulate": ["static"],
 
 
 def run_cli(capsys, args: list[str]) -> tuple[int, str]:
-    old = sys.argv
-    sys.argv = ["imucal", *args]
-    try:
-        main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    finally:
-        sys.argv = old
-    return code, capsys.readouterr().err
+    code, _, err = run_in_process(capsys, *args)
+    return code, err
 
 
 def float_options() -> list[tuple[str, str]]:

@@ -4,7 +4,7 @@ outputs across commands): each reproduced as a user runs the CLI."""
 import json
 
 import pytest
-from conftest import ROOT, assert_one_line_error, make_session, run_cli
+from conftest import ROOT, assert_one_line_error, make_session, run_cli, run_in_process
 
 MULTI = ROOT / "sample_logs" / "multi_position.mcap"
 STATIC = ROOT / "sample_logs" / "static.mcap"
@@ -300,21 +300,7 @@ def test_report_summary_csv_carries_the_sensor_moved_caveat(tmp_path):
 # ----------------------------------------------------------------------------- Ctrl-C
 def _main(capsys, *args) -> tuple[int, str, str]:
     """`imucal ARGS` in this process, through the real error boundary."""
-    import sys
-
-    from imucal.cli import main
-
-    old = sys.argv
-    sys.argv = ["imucal", *map(str, args)]
-    try:
-        main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    finally:
-        sys.argv = old
-    out, err = capsys.readouterr()
-    return code, out, err
+    return run_in_process(capsys, *args)
 
 
 def test_ctrl_c_in_a_command_is_one_interrupted_line_with_exit_130(capsys, monkeypatch,
