@@ -6,6 +6,7 @@ import enum
 import inspect
 import os
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 import typer
@@ -76,6 +77,14 @@ def build_app(modules: tuple[str, ...] = _MODULES) -> typer.Typer:
     return application
 
 
+def _command_infos(application: typer.Typer) -> Iterator[Any]:
+    """The registration of every command: the app's own, then those of its groups (batch)."""
+    apps = [application, *(g.typer_instance for g in application.registered_groups
+                           if g.typer_instance is not None)]
+    for app in apps:
+        yield from app.registered_commands
+
+
 def _interruptible(application: typer.Typer) -> None:
     """Ctrl-C inside a command reaches the error boundary as :class:`Interrupted` (Typer would
     turn a KeyboardInterrupt into a silent exit 130): every command, those of groups too."""
@@ -83,23 +92,20 @@ def _interruptible(application: typer.Typer) -> None:
 
     from imucal.errors import Interrupted
 
-    apps = [application, *(g.typer_instance for g in application.registered_groups
-                           if g.typer_instance is not None)]
-    for app in apps:
-        for info in app.registered_commands:
-            callback = info.callback
-            if callback is None or getattr(callback, "imucal_interruptible", False):
-                continue
+    for info in _command_infos(application):
+        callback = info.callback
+        if callback is None or getattr(callback, "imucal_interruptible", False):
+            continue
 
-            @functools.wraps(callback)
-            def run(*args: Any, _callback: Any = callback, **kwargs: Any) -> Any:
-                try:
-                    return _callback(*args, **kwargs)
-                except KeyboardInterrupt:
-                    raise Interrupted() from None
+        @functools.wraps(callback)
+        def run(*args: Any, _callback: Any = callback, **kwargs: Any) -> Any:
+            try:
+                return _callback(*args, **kwargs)
+            except KeyboardInterrupt:
+                raise Interrupted() from None
 
-            run.imucal_interruptible = True  # type: ignore[attr-defined]
-            info.callback = run
+        run.imucal_interruptible = True  # type: ignore[attr-defined]
+        info.callback = run
 
 
 def _flag_of(callback: Any, name: str) -> str:
@@ -137,9 +143,7 @@ def _finite_numbers(application: typer.Typer) -> None:
     before it reads anything, as a usage error: one line, exit code 2."""
     import functools
 
-    apps = [application, *(g.typer_instance for g in application.registered_groups
-                           if g.typer_instance is not None)]
-    for info in (i for app in apps for i in app.registered_commands):
+    for info in _command_infos(application):
         callback = info.callback
         if callback is None or getattr(callback, "imucal_finite", False):
             continue
