@@ -202,26 +202,30 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
                       warnings=warnings)
 
 
+def gap_starts(t: np.ndarray, cap_s: float) -> np.ndarray:
+    """The indices k of the samples that follow a gap longer than ``cap_s`` (t[k] − t[k−1] >
+    cap_s), ascending; the time stamps are looked at a block at a time (no recording-sized
+    temporary)."""
+    found = []
+    for s in range(0, max(len(t) - 1, 0), 1 << 20):
+        found.append(np.flatnonzero(np.diff(t[s:s + (1 << 20) + 1]) > cap_s) + s + 1)
+    return np.concatenate(found) if found else np.zeros(0, np.int64)
+
+
 def gap_warning(data: ImuData) -> str | None:
     """A warning when the samples have a gap longer than :func:`step_cap` (a dropout, a
-    paused log): the rotation across it is not measured. None without such gaps. Looks at the
-    time stamps a block at a time (no recording-sized temporary)."""
+    paused log): the rotation across it is not measured. None without such gaps."""
     t, cap = data.t, step_cap(data.rate_hz)
-    count, longest, at = 0, 0.0, 0.0
-    for s in range(0, max(len(t) - 1, 0), 1 << 20):
-        d = np.diff(t[s:s + (1 << 20) + 1])
-        big = d > cap
-        if big.any():
-            count += int(big.sum())
-            j = int(np.argmax(d))
-            if d[j] > longest:
-                longest, at = float(d[j]), float(t[s + j])
-    if not count:
+    starts = gap_starts(t, cap)
+    if not len(starts):
         return None
-    return (f"{count:,} gap(s) in the samples longer than {cap:g} s, the longest {longest:.3g} s "
-            f"after t = {at:.1f} s: the rotation across a gap is not measured, so the attitude "
-            "after it is uncertain (the gyro method extrapolates the last rate; the filters "
-            "return to the accelerometer's tilt within their time constant)")
+    gaps = t[starts] - t[starts - 1]
+    j = int(np.argmax(gaps))
+    return (f"{len(starts):,} gap(s) in the samples longer than {cap:g} s, the longest "
+            f"{gaps[j]:.3g} s after t = {t[starts[j] - 1]:.1f} s: the rotation across a gap is "
+            "not measured, so the attitude after it is uncertain (the gyro method extrapolates "
+            "the last rate; the filters return to the accelerometer's tilt within their time "
+            "constant)")
 
 
 SMALL_ANGLE_DEG = 30.0
@@ -330,8 +334,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
 
 def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
     """The runs of samples between the gaps longer than ``cap_s`` (one slice when none)."""
-    cuts = np.flatnonzero(np.diff(t) > cap_s) + 1
-    edges = [0, *cuts.tolist(), len(t)]
+    edges = [0, *gap_starts(t, cap_s).tolist(), len(t)]
     return [slice(a, z) for a, z in zip(edges[:-1], edges[1:], strict=True) if z > a]
 
 
