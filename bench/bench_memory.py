@@ -17,8 +17,10 @@ Each is given against the decoded arrays with the truth (what this session decod
 without it (what a real recording decodes: 64 B per sample).
 
 Target: peak ≤ 3× the decoded arrays, for 1 h at 1 kHz (the default, 3.6 M samples).
+``fuse`` runs with every method ``imucal fuse --method`` takes (the row ``fuse`` is the
+default method; ``fuse smoother`` …), and with the Euler forms of compensation and gyro.
 
-    python bench/bench_memory.py [--samples N] [--only drift report ...]
+    python bench/bench_memory.py [--samples N] [--only drift report "fuse vqf" ...]
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from imucal.analysis.fuse_settings import DEFAULT_FUSE, FuseMethod
 
 WORK = Path(__file__).resolve().parent / "_work"
 TARGET = 3.0
@@ -119,6 +123,14 @@ def main() -> None:
             "calibrate": (s["poses"], [*py, "calibrate", str(s["poses"]), "-o",
                                        out("mem_cal.json")]),
             "fuse": (s["static"], [*py, "fuse", st, "-o", out("mem_fuse.csv")]),
+            **{f"fuse {m.value}": (s["static"], [*py, "fuse", st, "--method", m.value, "-o",
+                                                 out("mem_fuse.csv")])
+               for m in FuseMethod if m.value != DEFAULT_FUSE.method},
+            "fuse comp euler": (s["static"], [*py, "fuse", st, "--method", "compensation",
+                                              "--form", "euler", "-o", out("mem_fuse.csv")]),
+            "fuse gyro euler": (s["static"], [*py, "fuse", st, "--method", "gyro",
+                                              "--kinematics", "euler", "-o",
+                                              out("mem_fuse.csv")]),
             "tempcal": (s["warm"], [*py, "tempcal", str(s["warm"]), "-o",
                                     out("mem_tempcal.json")]),
             "export": (s["static"], [*py, "export", st, "-o", out("mem_export.csv")]),
@@ -129,7 +141,7 @@ def main() -> None:
     names = [k for k in big if not a.only or k in a.only]
     print(f"peak RSS above a bare `import numpy` ({bare / 1e6:.0f} MB), one run each; "
           f"'decoded' is measured on the loaded arrays (target ≤ {TARGET:g}×)")
-    print(f"{'command':14s} {'samples':>9s} {'peak':>8s} {'B/sample':>9s} {'×dec+truth':>10s} "
+    print(f"{'command':18s} {'samples':>9s} {'peak':>8s} {'B/sample':>9s} {'×dec+truth':>10s} "
           f"{'×dec':>6s} | {'added B/s':>9s} {'×dec+truth':>10s} {'×dec':>6s} {'wall':>6s}")
     for name in names:
         res = []
@@ -143,10 +155,12 @@ def main() -> None:
         (n0, m0, *_), (n, m, wall, dec, tru) = res
         per = (m - bare) / n
         marginal = (m - m0) / (n - n0)
-        verdict = "ok" if marginal <= TARGET * (dec + tru) else "OVER"
-        print(f"{name:14s} {n:9d} {m / 1e6:6.0f}MB {per:9.1f} {per / (dec + tru):10.2f} "
+        # the whole process's peak, against what the load decodes (and the added bytes too)
+        verdict = "ok" if max(per, marginal) <= TARGET * (dec + tru) else "OVER"
+        print(f"{name:18s} {n:9d} {m / 1e6:6.0f}MB {per:9.1f} {per / (dec + tru):10.2f} "
               f"{per / dec:6.2f} | {marginal:9.1f} {marginal / (dec + tru):10.2f} "
-              f"{marginal / dec:6.2f} {wall:5.1f}s  {verdict}", flush=True)
+              f"{marginal / dec:6.2f} {wall:5.1f}s  {verdict} (target ≤ {TARGET:g}×)",
+              flush=True)
     print(f"decoded per sample: {dec:.0f} B (t, accel, gyro, temp) + {tru:.0f} B truth")
 
 
