@@ -16,7 +16,8 @@ Two figures per command:
 Each is given against the decoded arrays with the truth (what this session decodes) and
 without it (what a real recording decodes: 64 B per sample).
 
-Target: peak ≤ 3× the decoded arrays, for 1 h at 1 kHz (the default, 3.6 M samples).
+Target: peak ≤ 3× the decoded arrays, for 1 h at 1 kHz (the default, 3.6 M samples): a row is
+'ok' when both its whole-process and its per-added-sample figure are within it.
 ``fuse`` runs with every method ``imucal fuse --method`` takes (the row ``fuse`` is the
 default method; ``fuse smoother`` …), and with the Euler forms of compensation and gyro.
 
