@@ -308,3 +308,144 @@ def test_repair_refuses_when_no_sample_survives_and_what_it_does_not_take(tmp_pa
         proc = run_cli("repair", given, "-o", out, check=False)
         assert_one_line_error(proc, *needles)
         assert "contract .csv" not in proc.stderr and not out.exists()
+
+
+@pytest.fixture(scope="module")
+def three_lz4_chunks(tmp_path_factory):
+    """A 1 kHz session of three 16384-sample LZ4 chunks: (path, bytes, samples, chunks)."""
+    n = 3 * 16384
+    raw, counter, dev, log = _samples(n, 1000.0)
+    raw[:, 0] = np.random.default_rng(1).integers(-3000, 3000, n)
+    path = tmp_path_factory.mktemp("lz4") / "s.mcap"
+    with SessionWriter(path, SensorConfig(rate_hz=1000.0)) as w:
+        w.write_samples(raw, counter, dev, log)
+    return path, path.read_bytes(), raw, _sample_chunks(path)
+
+
+def _read_quietly(path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return read_session(path)
+
+
+def _mcap_reads_every_message(path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return sum(1 for _ in make_reader(f).iter_messages()) > 0
+    except Exception:  # noqa: BLE001 - any refusal of the peer reader
+        return False
+
+
+@pytest.mark.parametrize("planned", [True, False], ids=["planned", "general"])
+@pytest.mark.parametrize("byte", [0, 1, 2, 5, 9, 10])
+def test_a_damaged_lz4_frame_header_is_named_and_every_record_recovered(
+        three_lz4_chunks, tmp_path, monkeypatch, planned, byte):
+    """Leftover: a flipped bit in an LZ4 frame's header (its flags, block size, content size
+    or header checksum) read fine in imucal and was not reported, while the mcap library (and
+    Foxglove's reader) refuse that chunk. It is damage now: named, every record recovered from
+    the blocks (which pass their own checksums), worded as recovered, not "skipped", and
+    `repair` writes a copy the peer reader reads."""
+    from imucal.session import reader as rd
+    from imucal.session import records as mr
+
+    monkeypatch.setattr(rd, "_PLANNED", planned)
+    path, data, raw, chunks = three_lz4_chunks
+    start, length, k = chunks[1]
+    frame_at = data.index(mr.LZ4_MAGIC, start)
+    b = bytearray(data)
+    b[frame_at + 4 + byte] ^= 0x10  # FLG, BD, content size (3 bytes), header checksum
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    assert not _mcap_reads_every_message(bad)  # the peer reader refuses the chunk
+    with pytest.warns(ImucalWarning) as caught:
+        s = read_session(bad)
+    assert s.samples == 3 * 16384 and np.array_equal(s.raw, raw)
+    message = str(caught[0].message)
+    assert s.truncated and "LZ4 frame header" in s.truncation, s.truncation
+    assert f"1 damaged chunk, {k:,} of its {k:,} records recovered (the chunk at byte {start}" \
+        in message, message
+    assert "skipped" not in message
+    fixed = tmp_path / "fixed.mcap"
+    run_cli("repair", bad, "-o", fixed)
+    assert _mcap_reads_every_message(fixed)
+    again = read_session(fixed)
+    assert not again.truncated and np.array_equal(again.raw, raw)
+
+
+def test_a_chunk_that_loses_a_block_says_how_many_records_it_kept(three_lz4_chunks, tmp_path):
+    """Leftover: a chunk whose sound blocks were kept was worded "damaged record skipped"."""
+    from imucal.session import records as mr
+
+    path, data, raw, chunks = three_lz4_chunks
+    start, length, k = chunks[2]
+    frame_at = data.index(mr.LZ4_MAGIC, start)
+    a, _b = _lz4_blocks(data[frame_at : start + length])[3]
+    b = bytearray(data)
+    b[frame_at + a + 100] ^= 0x01
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    with pytest.warns(ImucalWarning) as caught:
+        s = read_session(bad)
+    kept = s.samples - 2 * 16384
+    assert 0 < kept < k
+    message = str(caught[0].message)
+    assert (f"1 damaged chunk, {kept:,} of its {k:,} records recovered (the chunk at byte "
+            f"{start}: it fails its CRC check)") in message, message
+    assert "skipped" not in message and f"lost {k - kept:,} samples" in message
+
+
+from hypothesis import HealthCheck, settings  # noqa: E402
+from hypothesis import given as hypothesis_given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=24, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@hypothesis_given(which=st.integers(0, 2), bit=st.integers(0, 7), closed=st.booleans(),
+       planned=st.booleans())
+def test_a_chunk_whose_record_type_is_flipped_is_damage_never_a_channel_or_a_silent_loss(
+        three_lz4_chunks, tmp_path, monkeypatch, which, bit, closed, planned):
+    """Leftover: a chunk's opcode flipped to 0x04 (bit 1) was parsed as a channel record; the
+    first chunk's 16,384 samples were then lost without a word. Any flipped bit of a chunk's
+    record type is named as damage now, and the chunk — whose header and CRC still check out —
+    is read whole, with or without the summary."""
+    import struct
+
+    from imucal.session import reader as rd
+
+    monkeypatch.setattr(rd, "_PLANNED", planned)
+    path, data, raw, chunks = three_lz4_chunks
+    start, _length, k = chunks[which]
+    b = bytearray(data)
+    if not closed:  # the summary and footer gone: no chunk index to find the chunk by
+        del b[struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)[0]:]
+    b[start] ^= 1 << bit
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    with pytest.warns(ImucalWarning) as caught:
+        s = read_session(bad)
+    assert s.samples == 3 * 16384 and np.array_equal(s.raw, raw)
+    message = str(caught[0].message)
+    assert (f"1 damaged chunk, {k:,} of its {k:,} records recovered (the chunk at byte {start}: "
+            f"its record type is damaged (0x{0x06 ^ (1 << bit):02x}, not a chunk's 0x06))"
+            ) in message, message
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+@pytest.mark.parametrize("at", [2, 38, 46])
+def test_a_damaged_chunk_header_is_recovered_by_the_index_also_in_the_first_chunk(
+        three_lz4_chunks, tmp_path, which, at):
+    """A chunk whose record header is damaged (its length, compression name, data length) is
+    read by the summary's chunk index; the first chunk's records were recovered and then
+    overwritten by the chunks after it (16,384 samples lost)."""
+    path, data, raw, chunks = three_lz4_chunks
+    start, _length, k = chunks[which]
+    b = bytearray(data)
+    b[start + at] ^= 0x01
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    with pytest.warns(ImucalWarning) as caught:
+        s = read_session(bad)
+    assert s.samples == 3 * 16384 and np.array_equal(s.raw, raw)
+    assert (f"1 damaged chunk, {k:,} of its {k:,} records recovered (the chunk at byte {start}: "
+            "damaged chunk header; read by the summary's chunk index)") in str(caught[0].message)

@@ -52,6 +52,9 @@ _MSG_HEAD = mr.MESSAGE_BODY_HEADER_SIZE
 
 ChunkItem = tuple["int | None", Any]
 """(channel id, records) for a run of fixed-size messages, (None, record bytes) for another."""
+ChunkNote = tuple[int, str, int, int]
+"""(bytes lost, why, records kept, records the chunk held) of a damaged chunk whose sound
+records were kept (from its LZ4 blocks that pass their own checksums)."""
 
 
 class _Sink:
@@ -147,8 +150,9 @@ class _ChunkJob:
         self.ready = threading.Event()
         self.items: list[ChunkItem] | None = None
         self.data: Any = b""
-        self.note: tuple[int, str] | None = None
-        """(bytes lost, why) of a damaged chunk whose sound blocks were kept."""
+        self.note: ChunkNote | None = None
+        """(bytes lost, why, records kept, records held) of a damaged chunk whose sound blocks
+        were kept."""
         self.error: BaseException | None = None
         self.targets: list[tuple[_Sink, int] | None] = []
 
@@ -202,7 +206,16 @@ class _Reader:
         self.counts_verified = False
         """The summary's message counts are its own (CRC checked), not just bounded."""
         self.damaged: list[tuple[int, int, str]] = []
-        """(offset, bytes lost, why) of each damaged record that was skipped."""
+        """(offset, bytes lost, why) of each damaged record, skipped or (:attr:`kept`) partly or
+        wholly recovered."""
+        self.kept: dict[int, tuple[int, int]] = {}
+        """(records kept, records held) of each damaged chunk (by offset) whose records were
+        recovered: from its sound LZ4 blocks, or whole when only its record type was damaged."""
+        self.retyped: set[int] = set()
+        """Offsets of chunks whose record type byte is damaged but whose header checks out as a
+        chunk's: read as chunks (their CRC checks their records)."""
+        self.indexed_offsets: set[int] = set()
+        """Where the summary's chunk index (verified or not) says a chunk starts."""
         self.unclosed = False
         self.summary_note = ""
         self.notes: list[str] = []
@@ -298,7 +311,23 @@ class _Reader:
             head = buf.read(pos, min(_HEAD + 64, limit - pos))
             op, length = mr._REC_HEAD.unpack_from(head, 0)
             bad = ""
-            if op not in allowed:
+            if op != mr.OP_CHUNK and self.chunk_header_ok(pos, bytes([mr.OP_CHUNK]) + head[1:],
+                                                         limit) is not None:
+                # A chunk whose record type byte is damaged (0x06 flipped to 0x04 reads as a
+                # channel record): the rest of its header checks out as a chunk's, so it is
+                # read as one, its CRC checking its records, and the damage is named.
+                self.damaged.append((pos, 0, f"its record type is damaged (0x{op:02x}, not a "
+                                     f"chunk's 0x{mr.OP_CHUNK:02x})"))
+                self.retyped.add(pos)
+                op = mr.OP_CHUNK
+                allowed = _AFTER_CHUNKS if strict else allowed
+                items.append((op, pos + _HEAD, length))
+                pos += _HEAD + length
+                continue
+            if op != mr.OP_CHUNK and pos in self.indexed_offsets:
+                bad = (f"damaged chunk header (record type 0x{op:02x} where the summary indexes "
+                       "a chunk)")
+            elif op not in allowed:
                 bad = f"unexpected record type 0x{op:02x}"
             elif op == mr.OP_CHUNK:
                 if self.chunk_header_ok(pos, head, limit) is None:
@@ -373,11 +402,13 @@ class _Reader:
                     off, ln = mr.parse_chunk_index(rec)
                     if len(mr.MAGIC) < off and off + ln <= start:
                         chunks.append((off, ln))
+                        self.indexed_offsets.add(off)
                         if verified:
                             self.indexed_sizes[off] = mr.parse_chunk_index_sizes(rec)
         except (mr.Truncated, struct.error, ValueError):
             self.summary_note = "the summary is damaged; read by scanning the data"
             self.capacity = {}
+            self.indexed_offsets = set()
             return start, []
         return start, chunks
 
@@ -470,13 +501,13 @@ class _Reader:
 
     def decompress_chunk(self, body: int, length: int, specs: ChannelSpecs | None = None,
                          out: np.ndarray | None = None, raw: np.ndarray | None = None
-                         ) -> tuple[Any, tuple[int, str] | None]:
+                         ) -> tuple[Any, ChunkNote | None]:
         """(the chunk's records, None) once they decompress and pass the CRC check: a view of
         ``out`` (a buffer the worker reuses) when given and large enough, else their own bytes;
         the chunk record is read into ``raw`` (reused too) when given and large enough.
         A damaged LZ4 chunk of checksummed blocks gives (the messages of its sound blocks,
-        (bytes lost, why)) instead (:func:`salvage_records`, with ``specs``); any other damage
-        raises ``_Corrupt``."""
+        (bytes lost, why, records kept, records held)) instead (:func:`salvage_records`, with
+        ``specs``); any other damage raises ``_Corrupt``."""
         record = (self.buf.read_into(body, length, raw) if raw is not None and length <= len(raw)
                   else memoryview(self.buf.read(body, length)))
         ch = mr.parse_chunk(record)  # no copy of the data
@@ -487,6 +518,8 @@ class _Reader:
                     data = mr.decompress_into(ch.data, ch.compression, size, out)
                 else:
                     data = mr.decompress(ch.data, ch.compression, size)
+            except mr.LZ4HeaderDamaged as exc:  # the blocks may all be sound
+                raise _Corrupt(str(exc)) from None
             except ValueError as exc:  # data that do not decode cannot have the CRC either
                 if ch.compression not in _COMPRESSIONS:
                     raise _Corrupt(str(exc)) from None
@@ -510,9 +543,11 @@ class _Reader:
             data, k, total = kept
             self.compressions.add(ch.compression)
             lost = (length + _HEAD) * (total - k) // total
-            del why  # worded alike however it showed (a block's checksum, the CRC, the size)
-            return data, (lost, f"chunk fails its CRC check; {k} of its {total} messages kept, "
-                                "from the LZ4 blocks that pass their own checksums")
+            # worded alike however a damaged block showed (its checksum, the CRC, the size);
+            # a damaged frame header is named as such (its blocks may all be sound)
+            words = str(why) if str(why).startswith("its LZ4 frame header") else \
+                "it fails its CRC check"
+            return data, (lost, words, k, total)
         self.compressions.add(ch.compression)
         return data, None
 
@@ -529,7 +564,34 @@ class _Reader:
         kept = salvage_records(*mr.lz4_salvage(frame, size), self.specs())
         if kept is None:
             return []
-        return parse_chunk_records(kept[0], self.specs()) or []
+        data, k, total = kept
+        for i, (at, _lost, why) in enumerate(self.damaged):  # the walk's entry for this chunk
+            if at == pos:
+                self.damaged[i] = (at, (length + _HEAD) * (total - k) // total,
+                                   f"{why}; read by the summary's chunk index")
+                self.kept[pos] = (k, total)
+        return parse_chunk_records(data, self.specs()) or []
+
+    def note_damage(self, pos: int, lost: int, why: str,
+                    kept: tuple[int, int] | None = None) -> None:
+        """Record a damaged record at ``pos``, with (records kept, records held) when it is a
+        chunk whose sound records were kept; one entry per record (the walk may have named a
+        chunk's record type already)."""
+        for i, (at, was_lost, was) in enumerate(self.damaged):
+            if at == pos:
+                self.damaged[i] = (at, max(lost, was_lost), f"{was}; {why}")
+                break
+        else:
+            self.damaged.append((pos, lost, why))
+        if kept is not None:
+            self.kept[pos] = kept
+        else:
+            self.kept.pop(pos, None)
+
+    def note_retyped(self, pos: int, n: int) -> None:
+        """A chunk with a damaged record type whose records were all read (:attr:`retyped`)."""
+        if pos in self.retyped and pos not in self.kept:
+            self.kept[pos] = (n, n)
 
     def specs(self) -> ChannelSpecs:
         return {cid: (dtype, sink.spec) for cid, (dtype, sink) in self.fixed.items()}
@@ -591,7 +653,9 @@ class _Reader:
         """Handle the top-level records in file order: those before the first chunk here, then
         the chunks by :meth:`process_planned` when the file is laid out as imucal writes it,
         else by :meth:`process_general`."""
-        first = next((i for i, it in enumerate(items) if it[0] == mr.OP_CHUNK), len(items))
+        first = next((i for i, it in enumerate(items) if it[0] in (mr.OP_CHUNK,
+                                                                    _OP_HEADLESS_CHUNK)),
+                     len(items))
         self.process_general(items[:first])
         rest = items[first:]
         plan = self.plan(rest) if _PLANNED else None
@@ -675,7 +739,7 @@ class _Reader:
                     data, note = self.decompress_chunk(
                         c.body, c.length, specs, *((buf, raw) if c.cid is not None else ()))
                 except _Corrupt as why:
-                    results[i] = (0, None, None, (c.length + _HEAD, str(why)))
+                    results[i] = (0, None, None, (c.length + _HEAD, str(why), -1, -1))
                     continue
                 if c.cid is None:
                     results[i] = bytes(data)
@@ -714,12 +778,16 @@ class _Reader:
             r = results[i]
             if i in others:
                 self.apply(others[i])
+                self.note_retyped(c.body - _HEAD, len(others[i]))
                 continue
             if isinstance(r, bytes):
                 continue
             n, first, last, note = r
             if note is not None:
-                self.damaged.append((c.body - _HEAD, *note))
+                self.note_damage(c.body - _HEAD, note[0], note[1],
+                                 None if note[2] < 0 else (note[2], note[3]))
+            else:
+                self.note_retyped(c.body - _HEAD, n if c.cid is not None else 0)
             if c.cid is None:
                 continue
             kept[c.cid].append((c.start, n))
@@ -790,12 +858,18 @@ class _Reader:
                                 if job.error is not None:
                                     raise job.error
                                 if job.note is not None:
-                                    self.damaged.append((pos, *job.note))
-                                if job.items is None:
-                                    self.apply(parse_chunk_records(job.data, self.specs(), self)
-                                               or [])
+                                    self.note_damage(pos, job.note[0], job.note[1],
+                                                     (job.note[2], job.note[3]))
+                                chunk_items = job.items
+                                if chunk_items is None:
+                                    chunk_items = parse_chunk_records(job.data, self.specs(),
+                                                                      self) or []
+                                    self.apply(chunk_items)
                                 else:
-                                    self.place(job.items, targets)
+                                    self.place(chunk_items, targets)
+                                if job.note is None:
+                                    self.note_retyped(pos, sum(1 if cid is None else len(v)
+                                                               for cid, v in chunk_items))
                             finally:
                                 job.release(targets)
                         elif op == _OP_HEADLESS_CHUNK:
@@ -810,11 +884,11 @@ class _Reader:
                             name, values = mr.parse_metadata(buf.read(body, length))
                             self.metadata[name] = values
                     except _Corrupt as c:
-                        self.damaged.append((pos, length + _HEAD, str(c)))
+                        self.note_damage(pos, length + _HEAD, str(c))
                     except (struct.error, ValueError, UnicodeDecodeError, KeyError,
                             TypeError) as exc:
-                        self.damaged.append((pos, length + _HEAD,
-                                             f"malformed ({type(exc).__name__})"))
+                        self.note_damage(pos, length + _HEAD,
+                                         f"malformed ({type(exc).__name__})")
                     while copying and copying[0].done():  # outside the judging above: a
                         copying.popleft().result()        # failed copy is a bug, not damage
                 for f in copying:
@@ -839,11 +913,24 @@ class _Reader:
     @property
     def problem(self) -> str:
         parts = []
-        if self.damaged:
-            first = self.damaged[0]
-            k = len(self.damaged)
+        damaged = sorted(self.damaged)
+        skipped = [d for d in damaged if d[0] not in self.kept]
+        saved = [d for d in damaged if d[0] in self.kept]
+        if skipped:
+            first = skipped[0]
+            k = len(skipped)
             parts.append(f"{k} damaged record{'s' if k > 1 else ''} skipped (the record at byte "
                          f"{first[0]}: {first[2]})")
+        if saved:  # worded by what was kept: all of a chunk's records may be
+            first = saved[0]
+            got = sum(self.kept[d[0]][0] for d in saved)
+            held = sum(self.kept[d[0]][1] for d in saved)
+            if len(saved) == 1:
+                parts.append(f"1 damaged chunk, {got:,} of its {held:,} records recovered (the "
+                             f"chunk at byte {first[0]}: {first[2]})")
+            else:
+                parts.append(f"{len(saved)} damaged chunks, {got:,} of their {held:,} records "
+                             f"recovered (the first at byte {first[0]}: {first[2]})")
         if self.cut_at is not None:
             parts.append(f"the file is cut short at byte {self.cut_at}")
         elif self.unclosed:

@@ -197,6 +197,7 @@ def decompress(data, compression: str, size: int) -> bytes:
     if compression == "lz4":
         import lz4.frame
 
+        lz4_frame_check(data, size)
         return lz4.frame.decompress(data)
     if compression == "zstd":
         import zstandard
@@ -264,6 +265,8 @@ def decompress_into(data, compression: str, size: int, out):
         if len(data) != size:
             raise ValueError("chunk is shorter than it declares")
         return np.frombuffer(data, np.uint8)
+    if compression == "lz4":
+        lz4_frame_check(data, size)
     layout = lz4_frame_layout(data) if compression == "lz4" else None
     if layout is None or not layout[1] & _LZ4_FLG_INDEPENDENT:
         whole = decompress(data, compression, size)
@@ -313,6 +316,44 @@ def decompress_into(data, compression: str, size: int, out):
     if o != size:
         raise ValueError("chunk is shorter than it declares")
     return out[:size]
+
+
+class LZ4HeaderDamaged(ValueError):
+    """An LZ4 frame's header (its flags, block size or content size) fails its own checksum
+    or declares another size than the chunk: the blocks may still be sound."""
+
+
+_LZ4_HEADERS_OK: set[bytes] = set()
+"""Frame headers already checked (imucal's chunks share a few): a set lookup per chunk, not a
+call into the LZ4 library."""
+
+
+def lz4_frame_check(frame, size: int) -> None:
+    """Raise :class:`LZ4HeaderDamaged` unless ``frame`` starts with an LZ4 frame header that
+    passes its checksum and declares (if it does) ``size`` bytes: imucal's block decoder never
+    reads the header, but every other LZ4 reader (the mcap library's, Foxglove's) refuses a
+    frame whose header fails its checksum, so a flipped bit there is damage to report even when
+    every block is sound (docs/session-format.md, "Layout and robustness")."""
+    if len(frame) < 7 or bytes(frame[:4]) != LZ4_MAGIC:
+        raise LZ4HeaderDamaged("its LZ4 frame header is damaged (not an LZ4 frame's magic)")
+    flg = frame[4]
+    pos = 7 + (8 if flg & _LZ4_FLG_CONTENT_SIZE else 0)
+    head = bytes(frame[4:pos])
+    if flg & _LZ4_FLG_CONTENT_SIZE and int.from_bytes(head[2:10], "little") != size:
+        raise LZ4HeaderDamaged("its LZ4 frame header is damaged: it declares "
+                               f"{int.from_bytes(head[2:10], 'little'):,} bytes, the chunk "
+                               f"{size:,}")
+    if head in _LZ4_HEADERS_OK:
+        return
+    import lz4.frame
+
+    try:
+        lz4.frame.get_frame_info(bytes(frame[:pos]))  # checks the header's checksum
+    except RuntimeError:
+        raise LZ4HeaderDamaged("its LZ4 frame header fails its checksum") from None
+    if len(_LZ4_HEADERS_OK) > 256:
+        _LZ4_HEADERS_OK.clear()
+    _LZ4_HEADERS_OK.add(head)
 
 
 _LZ4_ONE_BLOCK_HEAD: dict[int, bytes] = {}
