@@ -6,7 +6,12 @@ I rotation). A rate error δω turns frame I against the inertial frame at R_i·
 vertical seen in frame I drifts: v(t) ≈ v₀ + θ(t) × v₀ with θ̇ = R_i(t)·δω(t). The
 accelerometer rotated into frame I and low-passed forward and backward (linear accelerations
 average out there, as in the smoother's zero-phase estimate) measures the horizontal part of
-v(t) at nodes ``step_s`` apart; at rest the gyro measures the bias directly. As R_i changes with
+v(t) at nodes ``step_s`` apart; at rest the gyro measures the bias directly. Coordinated turns
+(and ``turn_margin_s`` around them) are left out of the low-pass by normalised convolution,
+so a hover of a few seconds between two turns still measures the tilt the turn before it
+integrated, its σ² the recording's over the fraction of its low-pass that is clear of turns
+(interpolating across a turn and keeping 2τ clear of it, as before, left no node between turns
+3–6 s apart: a drone's z bias went unobserved for minutes). As R_i changes with
 the sensor's attitude, a bias error on any sensor axis shows in the horizontal drift sooner or
 later, including the part that is vertical at times and turns the heading. The state
 
@@ -71,10 +76,9 @@ class DriftSmootherSettings:
     abstain_ratio: float = 0.5
     """A constant (k, S) direction whose posterior variance exceeds this fraction of its
     prior's (prior-whitened) keeps the prior's value: the data weigh less than the prior."""
-    turn_margin_tau: float = 2.0
-    """Nodes within this many tau_s of a coordinated turn measure no tilt: the two-way
-    low-pass spreads the turn's accelerometer (g/cos φ along the body z axis) about that far
-    (without the margin the scale states took up to 4 % from it on a calibrated gyro)."""
+    turn_margin_s: float = 1.0
+    """Samples within this long of a coordinated turn (as detected) are left out of the
+    accelerometer's low-pass too: the detector's edges lag the bank's roll-in and roll-out."""
     scale: bool = True
     """Estimate the gyro's scale and cross-axis errors too (a 3×3 matrix S, constant): while
     the sensor turns, (I + S)·ω turns frame I like a bias would."""
@@ -202,15 +206,17 @@ def _lowpass_i(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
                ) -> tuple[np.ndarray, np.ndarray]:
     """Frame I (q_i, N×4) of the gyro less ``bias`` (None: the gyro as it is, without an N×3
     copy) and the accelerometer's direction in it, low-passed forward and backward (N×3,
-    unit), turns interpolated over."""
+    unit), the samples ``leave_out`` left out."""
     from imucal.algo.attitude.smoother import lowpass_two_way
 
     q_i = strapdown(gyro if bias is None else gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
     a_i = kernels.rotate(q_i, accel)
     if leave_out.any() and not leave_out.all():
-        keep = ~leave_out
-        a_i = np.stack([np.interp(t, t[keep], a_i[keep, c]) for c in range(3)], axis=1)
-        del keep
+        # normalised convolution: the low-pass of the samples clear of turns only (their
+        # weight, the low-pass of their indicator, drops out of the direction), so neither a
+        # turn's accelerometer nor a single sample at its edge, interpolated across it, is
+        # smeared into the samples around it
+        a_i[leave_out] = 0.0
     lp = lowpass_two_way(a_i, rate_hz, tau_s)
     nrm = np.maximum(np.linalg.norm(lp, axis=1, keepdims=True), 1e-12)
     n = len(lp)
@@ -263,8 +269,8 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     i_s = 6 + (3 if use_t else 0) if s.scale else None
     step = 3.0 * tau_s if s.step_s is None else s.step_s
     m = max(1, int(round(step * rate_hz)))
-    if s.turn_margin_tau > 0 and leave_out.any():
-        r = max(1, int(round(s.turn_margin_tau * tau_s * rate_hz)))
+    if s.turn_margin_s > 0 and leave_out.any():
+        r = max(1, int(round(s.turn_margin_s * rate_hz)))
         clean = ~dilate(leave_out, r)
     else:
         clean = ~leave_out
@@ -285,7 +291,17 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     lo, hi = np.concatenate([[0], mid]), np.concatenate([mid, [n]])
     n_rest = np.array([int(rest[a:z].sum()) for a, z in zip(lo, hi, strict=True)])
     rest_nodes = np.flatnonzero(n_rest >= max(3, s.rest_min_s * rate_hz))
-    acc_ok = clean[nodes]
+    # the low-pass of the samples clear of turns (normalised convolution, _lowpass_i): a node
+    # measures where at least half its low-pass is such samples, its σ² the recording's over
+    # that fraction
+    if clean.all():
+        cover = np.ones(J)
+    else:
+        from imucal.algo.attitude.smoother import lowpass_two_way
+
+        cover = lowpass_two_way(clean.astype(float)[:, None], rate_hz, tau_s)[nodes, 0]
+    acc_ok = clean[nodes] & (cover >= 0.5)
+    acc_var = 1.0 / np.maximum(cover, 0.5)
     # the linearisation: c's trajectory and the constants so far (each run estimates the
     # corrections to them, with the priors kept on the totals: the guess and zero)
     c_lin = b.copy()
@@ -298,7 +314,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         w_b = gyro - b  # the rate with the bias and scale found: (gyro − b) − (gyro − b)·Sᵀ
         del b
         w_b -= w_b @ scale.T
-        q_i, u = _lowpass_i(w_b, accel, t, rate_hz, None, tau_s, leave_out)
+        q_i, u = _lowpass_i(w_b, accel, t, rate_hz, None, tau_s, ~clean)
         v0 = u.mean(axis=0)
         v0 /= np.linalg.norm(v0)
         e1 = np.cross(v0, [1.0, 0.0, 0.0] if abs(v0[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -352,7 +368,8 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         for _em in range(s.em_iterations):
             meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
             for j in range(J):
-                at_j = [(h_acc, y_acc[j], sig_a ** 2 * np.eye(2))] if acc_ok[j] else []
+                at_j = [(h_acc, y_acc[j], sig_a ** 2 * acc_var[j] * np.eye(2))] \
+                    if acc_ok[j] else []
                 if j in rest_meas:
                     at_j.append(rest_meas[j])
                 meas.append(at_j)
@@ -361,7 +378,8 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
             if len(ok) >= 3:  # EM: σ² = E[|y − Hx|²]/2 over the smoothed distribution
                 e = y_acc[ok] - xs[ok, 0:3] @ h_theta.T
                 tr = np.einsum("ij,njk,ik->n", h_theta, Ps[ok, 0:3, 0:3], h_theta)
-                sig_a = math.sqrt(max(float(np.mean(np.sum(e * e, axis=1) + tr)) / 2.0, 1e-10))
+                sig_a = math.sqrt(max(float(np.mean((np.sum(e * e, axis=1) + tr)
+                                                    / acc_var[ok])) / 2.0, 1e-10))
         if n_p:
             # abstain where the recording does not determine p (module docstring): in prior-
             # whitened coordinates, directions whose posterior variance is above half the prior's
