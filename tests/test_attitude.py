@@ -3,6 +3,7 @@ astatism, fast kernels against their plain versions, and the fuse/sweep CLI cont
 
 import glob
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -261,6 +262,7 @@ def test_quaternion_filter_kernel_equals_reference():
         initial_variance,
         run_quaternion_filter,
         temperature_offset,
+        uses_temperature,
     )
 
     rng = np.random.default_rng(5)
@@ -276,7 +278,8 @@ def test_quaternion_filter_kernel_equals_reference():
     q0 = quat.normalize(np.array([1.0, 0.02, -0.01, 0.3]))
     temp = 25.0 + 3.0 * (1 - np.exp(-t / 5.0)) + rng.normal(0, 0.003, n)  # warming
     s = replace(DEFAULT_QUATERNION, turn_settle_s=1.0)  # settles within the test
-    c = QuaternionCoefficients.from_settings(s, t)
+    c = QuaternionCoefficients.from_settings(s, t, uses_temperature(temp, s))
+    assert uses_temperature(temp, s) and not uses_temperature(None, s)
     for b0, s0, fixed in ((None, None, None), (np.array([0.01, -0.02, 0.005]), np.full(3, 1e-3),
                                                None),
                           (None, None, rng.normal(0, 0.01, (n, 3)))):
@@ -507,7 +510,7 @@ def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
         err = np.abs(r[m].bias[late] - truth[late])
         assert np.all(err < np.maximum(0.005, 2 * r[m].bias_sigma[late])), (m, err.max(axis=0))
     assert np.abs(r["smoother"].bias[late] - truth[late]).max() < 0.005
-    assert np.abs(r["quaternion"].bias[late, :2] - truth[late, :2]).max() < 0.005
+    assert np.abs(r["quaternion"].bias[late] - truth[late]).max() < 0.005
     rm = {m: inclination_rmse_deg(x.q, d.truth_q) for m, x in r.items()}
     assert rm["quaternion"] <= 1.1 * rm["vqf"], rm
     assert rm["smoother"] <= rm["vqf-offline"], rm
@@ -545,6 +548,40 @@ def test_temperature_coefficient_carries_the_bias_through_motion(seed):
     change = np.abs(bias[-1] - bias[int(80 * fs)])
     assert np.all(np.abs(err) < 3e-4 + 0.2 * change), (err, change)
     assert np.all(np.abs(err) < 3 * r.bias_sigma[-1]), (err, r.bias_sigma[-1])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_rest_update_is_worth_the_noise_it_measures(seed):
+    """Still at a constant temperature for 20 s, the gyro's white noise 0.8 mrad/s per sample
+    at 200 Hz, with and without a rotor's tone aliased to 12–18 Hz (3 mrad/s) on top: the
+    rest update's variance is the noise density measured there (the rest detector's short
+    less long average), so the bias σ at the end is the Kalman steady state of the drift
+    allowed against that density, P = √(V·S) (σ within 30 %; the per-sample variance taken white
+    over 0.1 s made it 2.1× that), the tone costs at most 2× (it averages out; its part that
+    the short average lets through is counted as noise) and the error is within 3σ."""
+    from imucal.algo.attitude.offline_bias import still_start
+    from imucal.algo.attitude.quaternion_filter import DEFAULT_QUATERNION, run_quaternion_filter
+
+    rng = np.random.default_rng(seed)
+    fs, n = 200.0, 4000
+    t = np.arange(n) / fs
+    bias = rng.uniform(-0.01, 0.01, 3)
+    white = rng.normal(0, 8e-4, (n, 3))
+    tone = 3e-3 * np.sin(2 * np.pi * rng.uniform(12, 18, 3) * t[:, None] + rng.uniform(0, 6, 3))
+    a = np.tile([0.0, 0.0, 9.81], (n, 1)) + rng.normal(0, 0.02, (n, 3)) \
+        + 0.2 * np.sin(2 * np.pi * 15 * t[:, None] + rng.uniform(0, 6, 3))
+    v = math.radians(DEFAULT_QUATERNION.bias_random_walk_dps_per_sqrt_s) ** 2
+    expected = (v * 8e-4 ** 2 / fs) ** 0.25  # σ of P = √(V·S), S = σ²·dt for white noise
+    sig = []
+    for g in (bias + white, bias + white + tone):
+        b0, s0 = still_start(g, a, fs, 1.0)
+        r = run_quaternion_filter(g, a, t, np.array([1.0, 0, 0, 0]), b0=b0, b0_sigma=s0,
+                                  temp=np.full(n, 30.0))
+        assert r.rest[t > 2.0].all()
+        assert np.all(np.abs(r.bias[-1] - bias) < 3 * r.bias_sigma[-1]), (r.bias[-1] - bias)
+        sig.append(r.bias_sigma[-1])
+    assert np.all(np.abs(sig[0] / expected - 1) < 0.3), (sig[0], expected)
+    assert np.all(sig[1] < 2 * expected), (sig[1], expected)
 
 
 def test_still_start_before_take_off_teaches_the_bias(tmp_path):

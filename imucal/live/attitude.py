@@ -84,6 +84,11 @@ class LiveAttitude:
             gyro, accel, t, temp = (np.concatenate([h[i] for h in self._held])
                                     for i in range(4))
             self._held.clear()
+            if self.use_temp and bool(np.all(np.isfinite(temp))):
+                # a temperature from the start: the bias is b + c·θ, its drift the gyro's own
+                # (quaternion_filter.uses_temperature, as offline)
+                self.coef = QuaternionCoefficients.from_settings(
+                    self.settings, np.arange(3) / self.rate_hz, temperature=True).as_array()
             q0 = np.asarray(initial_attitude(accel, self.rate_hz), float)
             start = still_start(gyro, accel, self.rate_hz, self.align_s)
             b0, b0_sigma = (np.zeros(3), None) if start is None else start

@@ -15,8 +15,10 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
      with its temperature in one direction: a random walk in T (P opened by tempco²·|ΔT|)
      would forget what each observation of the bias said, while c keeps it, so the rest
      before take-off and every tilt that observes an axis pin the slope down —
-       * prediction: P(b) grows by the bias drift allowed (``bias_forgetting_s``), never beyond
-         its initial value; c does not drift;
+       * prediction: P(b) grows by the bias drift allowed, never beyond its initial value: with
+         a temperature the gyro's own wander beyond b + c·θ
+         (``bias_random_walk_dps_per_sqrt_s``), without one anything the sensor's warming may
+         do (``bias_forgetting_s``, as VQF's); c does not drift;
        * every measurement below is of the bias now, H·(b + c·θ): its matrix for (b, c) is
          [H, θ·H];
        * in motion the correction of step 3 is the measurement: a bias error δb makes the
@@ -25,13 +27,15 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          whose lag the correction has); only its horizontal (world x, y) part is observed, the
          vertical part is a weak pseudo-measurement towards zero (``bias_vertical_forgetting``);
          each innovation is clipped to ``bias_clip_dps``;
-       * at rest the low-passed gyro is a direct measurement of b, its variance the gyro's own
-         measured there (the deviations from the rest detector's long average) taken as white
-         over ``rest_noise_correlation_s``: a rest averages the gyro as an alignment does, for as
-         long as the drift allowed lets it (VQF instead gives the rest update a variance that
-         makes it settle at a fixed σ, 0.03 deg/s: with an alignment better than that, the
-         still start before take-off taught nothing and its 1 s mean was kept). Rest needs the
-         gyro and the
+       * at rest the low-passed gyro is a direct measurement of b, its variance the gyro's
+         noise density measured there (:func:`rest_noise_factor`: from the short less the
+         long average of the rest detector, whose band leaves out the rotor tones that
+         average out, where the per-sample variance white over 0.1 s made a drone's idling
+         rest worth a tenth of what it holds): a rest averages the gyro as an alignment does,
+         for as long as the drift allowed lets it, and with b + c·θ it sees the bias follow
+         the warming (VQF instead gives the rest update a variance that makes it settle at a
+         fixed σ, 0.03 deg/s: with an alignment better than that, the still start before
+         take-off taught nothing and its 1 s mean was kept). Rest needs the gyro and the
          accelerometer steady: their short averages (``rest_short_tau_s``, which removes motor
          vibration above a few hertz) within thresholds of their long averages for
          ``rest_s``, and the low-passed gyro consistent with the bias estimate (a χ² gate on
@@ -79,6 +83,7 @@ from imucal.algo.quaternion_kernels import q_exp as _exp
 from imucal.algo.quaternion_kernels import q_mul as _mul
 from imucal.algo.quaternion_kernels import q_rotate as _rot
 from imucal.algo.timebase import step_cap
+from imucal.errors import ImucalError
 from imucal.mpu6050 import G0
 
 
@@ -105,16 +110,17 @@ class QuaternionFilterSettings:
     """Steady-state σ the bias reaches from motion updates alone, deg/s."""
     bias_sigma_rest_dps: float = 0.03
     """σ of the rest rate about the bias the rest gate allows besides P, deg/s."""
-    rest_noise_correlation_s: float = 0.1
-    """At rest each sample's low-passed gyro is a measurement of the bias whose variance is the
-    gyro's own, measured there (its deviations from the rest detector's long average), times
-    this correlation time over the sample period: the gyro noise is taken as white over 0.1 s
-    (the DLPF and aliased vibration), as the initial alignment's σ takes it
-    (offline_bias.alignment_sigma). So a rest averages the gyro as long as the bias's drift
-    (bias_forgetting_s) allows — as the initial alignment does, but causally — instead of
-    reaching a fixed σ."""
     bias_forgetting_s: float = 100.0
-    """Time over which the bias may drift by bias_sigma_motion_dps (process noise), s."""
+    """Time over which the bias may drift by bias_sigma_motion_dps (process noise without a
+    temperature; it also sets the motion updates' variance), s."""
+    bias_random_walk_dps_per_sqrt_s: float = 0.003
+    """With a temperature, the bias's drift beyond b + c·θ (a random walk: its process noise
+    instead of bias_forgetting_s's), deg/s/√s. A warming sensor's bias moves with θ, which c
+    carries; what is left is the gyro's own in-run wander (the simulator's rate random walk
+    is 2e-5 rad/s²/√Hz ≈ 0.0011 deg/s/√s; 0.003 allows for a real unit's bias instability).
+    bias_forgetting_s's 0.01 deg/s/√s let b wander 0.06 deg/s in 30 s, so a rest at two
+    temperatures could not tell c·Δθ from wander and c was not learnt (the z bias of drone
+    seeds 1, 4, 9 ran 5–6.5 mrad/s off through the warm-up)."""
     bias_vertical_forgetting: float = 1e-4
     """Weight of the pseudo-measurement pulling the unobservable (world-vertical) part of the
     bias to zero, relative to a motion measurement."""
@@ -191,9 +197,10 @@ class QuaternionCoefficients:
     """Bias process noise, (rad/s)² per second."""
     w_motion: float
     w_vertical: float
-    rest_corr_s: float
+    rest_noise_factor_s: float
     """Measurement variances of the motion and vertical updates, (rad/s)²; the rest update's is
-    the gyro variance measured at rest times rest_corr_s / dt."""
+    the variance of the gyro's noise measured at rest (the short less the long average) times
+    rest_noise_factor_s / dt (:func:`rest_noise_factor`)."""
     bias_clip_rad_s: float
     rest_gate2: float
     rest_gate_var: float
@@ -214,9 +221,12 @@ class QuaternionCoefficients:
     a gap the rest of the interval is unmeasured rotation, not the sample's rate)."""
 
     @classmethod
-    def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray) -> QuaternionCoefficients:
+    def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray,
+                      temperature: bool = False) -> QuaternionCoefficients:
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
         v_step = math.radians(s.bias_sigma_motion_dps) ** 2 * dt / s.bias_forgetting_s
+        v_per_s = math.radians(s.bias_random_walk_dps_per_sqrt_s) ** 2 if temperature \
+            else v_step / dt
         p_motion = math.radians(s.bias_sigma_motion_dps) ** 2
         p_rest = math.radians(s.bias_sigma_rest_dps) ** 2
         # W such that the steady state of P ← (P + V)·W/(P + V + W) is p: W = p²/V + p
@@ -226,9 +236,10 @@ class QuaternionCoefficients:
             tau_s=s.tau_s, rest_min_s=s.rest_s, rest_tau_s=s.rest_filter_tau_s,
             rest_short_tau_s=s.rest_short_tau_s, rest_gyro_rad_s=math.radians(s.rest_gyro_dps),
             rest_acc_mps2=s.rest_acc_mps2, bias_p0=math.radians(s.bias_sigma_init_dps) ** 2,
-            bias_v_per_s=v_step / dt, w_motion=w_motion,
+            bias_v_per_s=v_per_s, w_motion=w_motion,
             w_vertical=w_motion / max(s.bias_vertical_forgetting, 1e-10),
-            rest_corr_s=s.rest_noise_correlation_s, bias_clip_rad_s=math.radians(s.bias_clip_dps),
+            rest_noise_factor_s=rest_noise_factor(s),
+ bias_clip_rad_s=math.radians(s.bias_clip_dps),
             rest_gate2=s.rest_gate ** 2, rest_gate_var=p_rest,
             disturbance_mps2=s.disturbance_mps2, turn_rate_rad_s=math.radians(s.turn_rate_dps),
             disturbance_tau_s=s.disturbance_tau_s,
@@ -245,7 +256,8 @@ class QuaternionCoefficients:
         a[_TAU], a[_REST_MIN], a[_REST_TAU] = self.tau_s, self.rest_min_s, self.rest_tau_s
         a[_REST_SHORT], a[_REST_GYR] = self.rest_short_tau_s, self.rest_gyro_rad_s
         a[_REST_ACC], a[_P0], a[_V] = self.rest_acc_mps2, self.bias_p0, self.bias_v_per_s
-        a[_W_MOTION], a[_W_VERT], a[_REST_CORR] = self.w_motion, self.w_vertical, self.rest_corr_s
+        a[_W_MOTION], a[_W_VERT], a[_REST_CORR] = self.w_motion, self.w_vertical, \
+            self.rest_noise_factor_s
         a[_CLIP], a[_GATE2], a[_DIST] = self.bias_clip_rad_s, self.rest_gate2, self.disturbance_mps2
         a[_DIST_MAX] = self.disturbance_max_s
         a[_DIST_TAU], a[_DIST_MIN] = self.disturbance_tau_s, self.disturbance_min_s
@@ -256,6 +268,20 @@ class QuaternionCoefficients:
         a[_PC] = self.tempco_p0
         a[_STEP_CAP] = self.step_cap_s
         return a
+
+
+def rest_noise_factor(s: QuaternionFilterSettings) -> float:
+    """S/Var, s: the gyro's noise density S ((rad/s)²/Hz, two-sided: a T-second mean of white
+    noise has the variance S/T) from the variance of the difference of the rest detector's
+    short and long averages (first-order low-passes with time constants a < b), which sees
+    the noise between about 1/(2πb) and 1/(2πa) Hz: Var = S·(b − a)²/(2ab(a + b)) for white
+    noise. Vibration aliased above that band (a rotor's tones) averages out in a rest and is
+    not counted; noise below it is taken at the band's level."""
+    a, b = s.rest_short_tau_s, s.rest_filter_tau_s
+    if not 0 < a < b:
+        raise ImucalError(f"the rest detector's short average ({a:g} s) must be shorter than "
+                          f"its long average ({b:g} s), both positive")
+    return 2.0 * a * b * (a + b) / (b - a) ** 2
 
 
 @dataclass
@@ -531,11 +557,16 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
             rs[i] += als * (gyr[k, i] - rs[i])
             ra[i] += al * (acc[k, i] - ra[i])
             rsa[i] += als * (acc[k, i] - rsa[i])
-            rv[i] += al * ((gyr[k, i] - rg[i]) ** 2 - rv[i])
             dg += (rs[i] - rg[i]) ** 2
             da += (rsa[i] - ra[i]) ** 2
         steady = dg < coef[_REST_GYR] ** 2 and da < coef[_REST_ACC] ** 2
         steady_time = steady_time + dt if steady else 0.0
+        # the gyro's noise between the short and long averages, measured while steady: their
+        # mean since it became steady, then averaged like the long average
+        av = dt / steady_time if steady_time > 0.0 else 1.0
+        av = al if al > av else av
+        for i in range(3):
+            rv[i] += av * ((rs[i] - rg[i]) ** 2 - rv[i])
         turn2 = (rg[0] - b[0]) ** 2 + (rg[1] - b[1]) ** 2 + (rg[2] - b[2]) ** 2
         if steady_time >= coef[_REST_MIN] and turn2 < coef[_TURN] ** 2:
             # still, not turning (whatever the rest gate says): gravity's norm
@@ -650,7 +681,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     for j in range(3):
                         H[i, j] = 1.0 if i == j else 0.0
                     e[i] = rg[i] - b[i]
-                    # the gyro's variance there, white over rest_corr_s (1e-16: never zero)
+                    # the gyro's noise density measured there over dt (1e-16: never zero)
                     w[i] = (1e-16 if 1e-16 > rv[i] else rv[i]) * coef[_REST_CORR] / dt
                 update = True
             elif corrected:
@@ -782,10 +813,11 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         rs = rs + als * (gyr[k] - rs)
         ra = ra + al * (acc[k] - ra)
         rsa = rsa + als * (acc[k] - rsa)
-        rv = rv + al * ((gyr[k] - rg) ** 2 - rv)
         steady = (np.sum((rs - rg) ** 2) < c.rest_gyro_rad_s ** 2
                   and np.sum((rsa - ra) ** 2) < c.rest_acc_mps2 ** 2)
         steady_time = steady_time + dt if steady else 0.0
+        av = max(al, dt / steady_time) if steady_time > 0 else 1.0
+        rv = rv + av * ((rs - rg) ** 2 - rv)
         if steady_time >= c.rest_min_s and np.linalg.norm(rg - b) < c.turn_rate_rad_s:
             g_ref = float(np.linalg.norm(ra))
         if steady and estimate:
@@ -842,7 +874,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             P = P + np.diag(np.where(grow, c.bias_v_per_s * dt, 0.0))
             update: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (H, W, e)
             if at_rest:
-                update = np.eye(3), np.maximum(rv, 1e-16) * c.rest_corr_s / dt, rg - b
+                update = np.eye(3), np.maximum(rv, 1e-16) * c.rest_noise_factor_s / dt, rg - b
             elif corr is not None and not disturbed and settle_time >= c.turn_settle_s:
                 Hm = y[3:12].reshape(3, 3)
                 em = np.concatenate([-corr / dt + y[12:14], [0.0]]) - Hm @ b
@@ -877,6 +909,14 @@ def _butter(tau: float, t: np.ndarray) -> tuple[float, float, float, float, floa
         return (0.0,) * 5
     b, a = signal.butter(2, fc, fs=1.0 / dt)
     return (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
+
+
+def uses_temperature(temp: np.ndarray | None,
+                     settings: QuaternionFilterSettings = DEFAULT_QUATERNION) -> bool:
+    """Whether the filter models the bias with the temperature (b + c·θ): a finite
+    temperature at every sample and the coefficients not left out."""
+    return temp is not None and settings.bias_tempco_dps_per_c > 0 and len(temp) > 1 \
+        and bool(np.all(np.isfinite(temp)))
 
 
 def temperature_offset(temp: np.ndarray | None, t: np.ndarray,
@@ -953,12 +993,14 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     t = np.ascontiguousarray(t, float)
     gyro = np.ascontiguousarray(gyro, float)
     accel = np.ascontiguousarray(accel, float)
-    coef = QuaternionCoefficients.from_settings(settings, t).as_array()
+    theta = temperature_offset(temp, t, settings)
+    coef = QuaternionCoefficients.from_settings(settings, t, uses_temperature(temp, settings)
+                                                ).as_array()
     state = np.empty(STATE_SIZE)
     _init_state(gyro[0], start_accel(accel, t), coef, np.asarray(q0, float),
                 np.zeros(3) if b0 is None else np.asarray(b0, float),
                 initial_variance(settings, b0_sigma), b0_sigma is not None, state)
-    _run(gyro, accel, t, temperature_offset(temp, t, settings),
+    _run(gyro, accel, t, theta,
          np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
          bias is not None, coef, t[1] - t[0] if n > 1 else 0.0, state,
          out.q, out.bias, out.bias_sigma, out.rest, out.turning)
