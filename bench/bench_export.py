@@ -3,10 +3,16 @@ loader followed by ``pyarrow.csv.write_csv`` of the same columns, in fresh proce
 (so a loaded machine slows both alike); also the peak RSS of each against the decoded arrays
 (t, accel, gyro, temp as float64: 64 bytes per sample) and a bare ``import numpy`` process.
 
-Targets: imucal's time ≤ 1.3× the peer's, its peak ≤ 1.5× the decoded arrays (above the bare
-interpreter's own footprint).
+Two sessions of the same samples: the simulated one (its ground truth, 56 B per sample more,
+counts as decoded, since the loader decodes it there), and the same rewritten without its truth,
+as a real recording is (what bench/bench_memory.py measures by default): 64 B per sample
+decoded. ``report -o x.csv`` of the real one is measured beside them (it analyses before it
+writes, so its time is given against the same pyarrow peer only as an indication).
 
-    python bench/bench_export.py [--samples N] [--repeat R]
+Targets: imucal's time ≤ 1.3× the peer's, its peak ≤ 1.5× the decoded arrays (above the bare
+interpreter's own footprint), for both sessions, at 1 M and at 3.6 M samples.
+
+    python bench/bench_export.py [--samples N] [--repeat R] [--no-report]
 Needs pyarrow (pip install '.[bench]').
 """
 
@@ -20,6 +26,8 @@ import time
 from pathlib import Path
 
 WORK = Path(__file__).resolve().parent / "_work"
+TIME_TARGET = 1.3
+MEMORY_TARGET = 1.5
 
 PEER = """
 import sys
@@ -34,6 +42,22 @@ if d.temp is not None:
 pc.write_csv(pa.table(cols), sys.argv[2])
 """
 
+STRIP = """
+import sys
+from dataclasses import replace
+from imucal.session.reader import read_session
+from imucal.session.writer import write_session
+write_session(sys.argv[2], replace(read_session(sys.argv[1]), truth=None))
+"""
+
+DECODED = """
+import sys
+from imucal.io.load import load_imu
+d = load_imu(sys.argv[1])
+base = d.t.nbytes + d.accel.nbytes + d.gyro.nbytes + (d.temp.nbytes if d.temp is not None else 0)
+print(d.n, base, sum(a.nbytes for a in (d.truth_q, d.truth_omega) if a is not None))
+"""
+
 
 def run(cmd: list[str]) -> tuple[float, int]:
     """(wall s, peak RSS bytes) of one child process."""
@@ -46,64 +70,99 @@ def run(cmd: list[str]) -> tuple[float, int]:
     return wall, ru.ru_maxrss * 1024
 
 
-def session(n: int) -> Path:
+def sessions(n: int) -> tuple[Path, Path]:
+    """The simulated session of n samples, and the same without its ground truth."""
     WORK.mkdir(exist_ok=True)
     path = WORK / f"export_{n}.mcap"
     if not path.exists():
         subprocess.run([sys.executable, "-m", "imucal", "simulate", "static", "-o", str(path),
                         "--rate", "1000", "--duration", str(n / 1000.0), "--seed", "1"],
                        check=True, stdout=subprocess.DEVNULL)
-    return path
+    real = path.with_name(path.stem + "_real.mcap")
+    if not real.exists():
+        subprocess.run([sys.executable, "-c", STRIP, str(path), str(real)], check=True)
+    return path, real
+
+
+def decoded_bytes(path: Path) -> tuple[int, int, int]:
+    """(samples, bytes of t/accel/gyro/temp, bytes of the truth arrays) as the loader decodes
+    them, in a child (this process stays small: a child's ru_maxrss starts from its parent's)."""
+    out = subprocess.run([sys.executable, "-c", DECODED, str(path)], check=True,
+                         capture_output=True, text=True).stdout.split()
+    n, base, truth = (int(v) for v in out)
+    return n, base, truth
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-report", action="store_true", help="leave out report -o x.csv")
     a = ap.parse_args()
-    src = session(a.samples)
+    sim, real = sessions(a.samples)
     py = sys.executable
+    outs = {"export": WORK / "ours.csv", "export real": WORK / "ours_real.csv",
+            "report real": WORK / "report_real.csv"}
     cases = {
-        "imucal": [py, "-m", "imucal", "export", str(src), "-o", str(WORK / "ours.csv")],
-        "pyarrow": [py, "-c", PEER, str(src), str(WORK / "peer.csv")],
+        "export": [py, "-m", "imucal", "export", str(sim), "-o", str(outs["export"])],
+        "pyarrow": [py, "-c", PEER, str(sim), str(WORK / "peer.csv")],
+        "export real": [py, "-m", "imucal", "export", str(real), "-o",
+                        str(outs["export real"])],
+        "pyarrow real": [py, "-c", PEER, str(real), str(WORK / "peer_real.csv")],
+        "report real": [py, "-m", "imucal", "report", str(real), "-o",
+                        str(outs["report real"])],
         "load only": [py, "-c", "import sys; from pathlib import Path; from imucal.commands."
-                      "common import load_input; load_input(Path(sys.argv[1]), truth=False)", str(src)],
+                      "common import load_input; load_input(Path(sys.argv[1]), truth=False)",
+                      str(real)],
         "bare": [py, "-c", "import numpy"],
     }
+    if a.no_report:
+        del cases["report real"]
     res: dict[str, list[tuple[float, int]]] = {k: [] for k in cases}
     for _ in range(a.repeat):
         for k, cmd in cases.items():
-            if k == "imucal":
-                (WORK / "ours.csv").unlink(missing_ok=True)  # export refuses to overwrite
+            if k in outs:
+                outs[k].unlink(missing_ok=True)  # export refuses to overwrite
             res[k].append(run(cmd))
-    n = sum(1 for _ in open(WORK / "ours.csv", "rb")) - 1
-    from imucal.session.reader import read_session
-
-    truth = read_session(src).truth is not None  # a simulated session decodes its truth too
-    decoded = (64 + (56 if truth else 0)) * n
+    n, base_b, truth_b = decoded_bytes(sim)
+    n_real, base_real, _ = decoded_bytes(real)
+    assert n_real == n, (n, n_real)
+    dec = {"sim": base_b + truth_b, "real": base_real}
     bare_t = min(w for w, _ in res["bare"])
     bare_m = min(m for _, m in res["bare"])
-    print(f"{n} samples, {decoded / 1e6:.0f} MB decoded"
-          f"{' incl. truth' if truth else ''}; best of {a.repeat}, interleaved "
-          f"(absolute times on a loaded machine are indicative only; load average "
-          f"{os.getloadavg()[0]:.1f})")
-    for k in ("imucal", "pyarrow", "load only"):
-        w = min(x for x, _ in res[k])
-        m = max(x for _, x in res[k])
-        print(f"  {k:8s} {w:6.2f} s   peak {m / 1e6:7.0f} MB = {(m - bare_m) / decoded:.2f}× "
-              f"decoded above a bare interpreter ({bare_m / 1e6:.0f} MB, {bare_t:.2f} s)")
-    ours = min(x for x, _ in res["imucal"])
-    peer = min(x for x, _ in res["pyarrow"])
-    pairs = [o / p for (o, _), (p, _) in zip(res["imucal"], res["pyarrow"], strict=True)]
-    print(f"  time ratio imucal/pyarrow: best {ours / peer:.2f}, per pair "
-          + ", ".join(f"{r:.2f}" for r in pairs) + "  (target ≤ 1.3)")
-    mem = (max(x for _, x in res["imucal"]) - bare_m) / decoded
-    load_m = max(x for _, x in res["load only"])
-    print(f"  memory imucal/decoded: {mem:.2f}  (target ≤ 1.5); imucal's peak / pyarrow's "
-          f"{max(x for _, x in res['imucal']) / max(x for _, x in res['pyarrow']):.2f}, "
-          f"the writer's own addition above the load "
-          f"{(max(x for _, x in res['imucal']) - load_m) / decoded:.2f}× decoded")
-    print(f"  size ours {(WORK / 'ours.csv').stat().st_size / 1e6:.0f} MB, "
+
+    def best(k: str) -> float:
+        return min(w for w, _ in res[k])
+
+    def top(k: str) -> int:
+        return max(m for _, m in res[k])
+
+    print(f"{n} samples; decoded {dec['sim'] / 1e6:.0f} MB with the simulated truth, "
+          f"{dec['real'] / 1e6:.0f} MB without (a real recording); best time / highest peak of "
+          f"{a.repeat}, interleaved (absolute times on a loaded machine are indicative only; "
+          f"load average {os.getloadavg()[0]:.1f}); memory above a bare interpreter with "
+          f"numpy ({bare_m / 1e6:.0f} MB, {bare_t:.2f} s)")
+    rows = [("export", "sim"), ("pyarrow", "sim"), ("export real", "real"),
+            ("pyarrow real", "real"), ("report real", "real"), ("load only", "real")]
+    for k, s in rows:
+        if k not in res:
+            continue
+        m = top(k)
+        print(f"  {k:12s} {best(k):6.2f} s   peak {m / 1e6:5.0f} MB = {(m - bare_m) / dec[s]:.2f}× "
+              f"decoded ({'incl. truth' if s == 'sim' else 'no truth'})")
+    for ours, peer, s in (("export", "pyarrow", "sim"), ("export real", "pyarrow real", "real"),
+                          ("report real", "pyarrow real", "real")):
+        if ours not in res:
+            continue
+        pairs = [o / p for (o, _), (p, _) in zip(res[ours], res[peer], strict=True)]
+        mem = (top(ours) - bare_m) / dec[s]
+        target = "" if ours.startswith("report") else f" (target ≤ {TIME_TARGET})"
+        print(f"  {ours:12s} time / {peer}: best {best(ours) / best(peer):.2f}, per pair "
+              + ", ".join(f"{r:.2f}" for r in pairs) + target)
+        print(f"  {ours:12s} memory / decoded: {mem:.2f} (target ≤ {MEMORY_TARGET}); peak / "
+              f"{peer}'s {top(ours) / top(peer):.2f}; above the load alone "
+              f"{(top(ours) - top('load only')) / dec[s]:+.2f}× decoded")
+    print(f"  size ours {outs['export'].stat().st_size / 1e6:.0f} MB, "
           f"pyarrow {(WORK / 'peer.csv').stat().st_size / 1e6:.0f} MB")
 
 
