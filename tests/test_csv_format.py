@@ -29,33 +29,76 @@ def awkward(n: int, seed: int = 1) -> np.ndarray:
     return v
 
 
+KINDS = [cf.FIXED6] + [cf.GENERAL9] * 6 + [cf.FIXED6, cf.GENERAL9, cf.FIXED6]
+
+
 def test_rows_equal_python_formatting(monkeypatch):
+    """The compiled kernel, value for value against Python's %; only the rows it cannot take
+    are the reference's."""
     v = awkward(5000)
     slow = []
     monkeypatch.setattr(cf, "format_rows_reference",
                         lambda *a: slow.append(1) or cf.__dict__["_reference"](*a))
-    kinds = [cf.FIXED6] + [cf.GENERAL9] * 6 + [cf.FIXED6, cf.GENERAL9, cf.FIXED6]
     for blank in (True, False):
         for s in range(0, len(v), 700):
             block = v[s:s + 700]
-            assert bytes(cf.format_rows(block, kinds, blank)) == cf._reference(block, kinds, blank)
+            assert bytes(cf.format_rows(block, KINDS, blank, compiled=True)) == \
+                cf._reference(block, KINDS, blank)
     assert len(slow) < 300  # only rows with NaN (written as nan) or far from 1 (1e-14, 1e30) leave the kernel
 
 
-def test_plain_writer_equals_python_formatting():
-    """format_rows_plain (one % per run of rows; short CSVs) against the per-value reference,
-    rows with values to leave empty (NaN, ±inf) included, first, last and adjacent."""
-    v = awkward(3000, seed=5)
+@pytest.mark.parametrize("seed", [1, 5, 6])
+def test_vectorised_cells_equal_python_formatting(seed):
+    """The numpy cells (csv_cells; no numba) against the per-value reference: NaN, ±inf, −0,
+    ties, extreme magnitudes, rows of them first, last and adjacent, single and empty blocks."""
+    from imucal.io.csv_cells import format_rows_vectorised, value_cells
+
+    v = awkward(3000, seed=seed)
     v[0, 3] = v[1, 2] = v[-1, 5] = np.nan
-    kinds = [cf.FIXED6] + [cf.GENERAL9] * 6 + [cf.FIXED6, cf.GENERAL9, cf.FIXED6]
     for blank in (True, False):
-        for block in (v, v[:1], v[1:2], v[5:5], v[2:900]):
-            assert cf.format_rows_plain(block, kinds, blank) == cf._reference(block, kinds, blank)
+        for block in (v, v[:1], v[1:2], v[5:5], v[2:900], v[:, 2:7], v[:, :1]):
+            kinds = KINDS[:block.shape[1]] if block.shape[1] != 5 else [cf.GENERAL9] * 5
+            assert format_rows_vectorised(block, kinds, blank) == \
+                cf._reference(block, kinds, blank)
+    # the rows left to the reference are only those with a magnitude the cells cannot hold
+    x = v[:, 2]
+    _, bad = value_cells(x, cf.GENERAL9, True)
+    a = np.abs(x[np.isfinite(x)])
+    assert bad.sum() == ((a != 0) & ((a < 1e-14) | (a > 1e280))).sum() > 0
+    # every decimal exponent and digit count of %.9g, either side of each power of ten
+    grid = np.concatenate([np.nextafter(10.0 ** np.arange(-13, 30), k) for k in (0, np.inf)])
+    grid = np.concatenate([grid, grid * 1.5, -grid, np.round(grid, 3), 10.0 ** np.arange(-13, 30)])
+    rows = grid.reshape(-1, 1)
+    assert format_rows_vectorised(rows, [cf.GENERAL9], True) == \
+        cf._reference(rows, [cf.GENERAL9], True)
+    small = rows[np.abs(rows[:, 0]) < 1e9]
+    assert format_rows_vectorised(small, [cf.FIXED6], True) == \
+        cf._reference(small, [cf.FIXED6], True)
 
 
-@pytest.mark.parametrize("plain_rows", [0, 10**9])  # the kernel's writer, and the plain one
-def test_imu_csv_byte_identical_to_reference_writer(tmp_path, monkeypatch, plain_rows):
-    monkeypatch.setattr(cf, "PLAIN_ROWS", plain_rows)
+@pytest.mark.parametrize("accel_range", [2, 16])
+@pytest.mark.parametrize("gyro_range", [250, 2000])
+def test_count_tables_equal_python_formatting(accel_range, gyro_range):
+    """export's text of every count (−32768 … 32767) of each sensor, at the loader's own
+    values, is Python's %.9g of that value."""
+    from imucal.io.csv_cells import count_table
+    from imucal.io.imu_data import sample_values
+    from imucal.session.model import SensorConfig
+
+    cfg = SensorConfig(accel_range_g=accel_range, gyro_range_dps=gyro_range)
+    every = np.repeat(np.arange(-32768, 32768, dtype=np.int16)[:, None], 7, axis=1)
+    accel, gyro, temp = sample_values(every, cfg)
+    for values, last in ((accel[:, 1], False), (gyro[:, 2], True), (temp, True)):
+        tab = count_table(values, last)
+        assert not tab.bad.any()
+        text = tab.cells.reshape(-1).view(np.uint8)
+        ref = cf._reference(values[:, None], [cf.GENERAL9], True)
+        assert text[text != 0].tobytes() == (ref if last else ref.replace(b"\n", b","))
+
+
+@pytest.mark.parametrize("compiled", [True, False])  # the kernel's writer, and numpy's
+def test_imu_csv_byte_identical_to_reference_writer(tmp_path, monkeypatch, compiled):
+    monkeypatch.setattr(cf, "_kernel_pays", lambda rows: compiled)
     v = awkward(4000, seed=2)
     temp = 25 + np.cumsum(np.full(4000, 1e-3))
     temp[::97] = np.nan
@@ -74,11 +117,11 @@ def test_imu_csv_byte_identical_to_reference_writer(tmp_path, monkeypatch, plain
     assert (tmp_path / "f2.csv").read_bytes() == (tmp_path / "r2.csv").read_bytes()
 
 
-@pytest.mark.parametrize("plain_rows", [0, 10**9])
-def test_report_table_byte_identical_to_pandas_writer(tmp_path, monkeypatch, plain_rows):
+@pytest.mark.parametrize("compiled", [True, False])
+def test_report_table_byte_identical_to_pandas_writer(tmp_path, monkeypatch, compiled):
     import pandas as pd
 
-    monkeypatch.setattr(cf, "PLAIN_ROWS", plain_rows)
+    monkeypatch.setattr(cf, "_kernel_pays", lambda rows: compiled)
 
     v = awkward(3000, seed=3)
     cols = {"t": v[:, 0], **{f"c{i}": v[:, i] for i in range(1, v.shape[1])}}
@@ -88,9 +131,10 @@ def test_report_table_byte_identical_to_pandas_writer(tmp_path, monkeypatch, pla
     assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
 
 
-def test_blocks_and_empty(tmp_path, monkeypatch):
+@pytest.mark.parametrize("compiled", [True, False])
+def test_blocks_and_empty(tmp_path, monkeypatch, compiled):
     monkeypatch.setattr(cf, "BLOCK_ROWS", 7)
-    monkeypatch.setattr(cf, "PLAIN_ROWS", 0)
+    monkeypatch.setattr(cf, "_kernel_pays", lambda rows: compiled)
     v = awkward(100, seed=4)
     cols = {"t": v[:, 0], "a": v[:, 1], "b": v[:, 2]}
     cf.write_columns(tmp_path / "a.csv", cols)
@@ -100,18 +144,19 @@ def test_blocks_and_empty(tmp_path, monkeypatch):
     assert (tmp_path / "e.csv").read_text() == "t,a\n"
 
 
-@pytest.mark.parametrize("plain_rows", [0, 10**9])
+@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("name", ["static", "flight", "multi_position"])
-def test_session_csv_from_counts_equals_imu_csv(tmp_path, monkeypatch, plain_rows, name):
-    """export's writer (the raw counts converted a block at a time) gives write_imu_csv's bytes
-    of from_session's data, with blocks that cut the session several times."""
+def test_session_csv_from_counts_equals_imu_csv(tmp_path, monkeypatch, compiled, name):
+    """export's writer (each count's text looked up, a block of rows at a time) gives
+    write_imu_csv's bytes of from_session's data (by the kernel, and by numpy), with blocks
+    that cut the session several times."""
     from pathlib import Path
 
     from imucal.io.imu_csv import write_session_csv
     from imucal.io.imu_data import from_session
     from imucal.session.reader import read_session
 
-    monkeypatch.setattr(cf, "PLAIN_ROWS", plain_rows)
+    monkeypatch.setattr(cf, "_kernel_pays", lambda rows: compiled)
     monkeypatch.setattr(cf, "BLOCK_ROWS", 4099)
     s = read_session(Path(__file__).resolve().parents[1] / "sample_logs" / f"{name}.mcap")
     data = from_session(s)

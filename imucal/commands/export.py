@@ -24,7 +24,7 @@ from imucal.commands.common import (
     LogTopic,
     console,
     load_input,
-    load_input_and_session,
+    warn,
 )
 from imucal.errors import ImucalError
 
@@ -66,24 +66,21 @@ def export_cmd(
     check_outputs({"-o": output, "--reference": reference}, [session, calibration],
                   writes={"-o": SAMPLES_CSV, "--reference": ATTITUDE_CSV})
     if calibration is None and reference is None and frame == "sensor":
-        from imucal._memory import release
+        from imucal.io.load import load_session_counts
+        from imucal.logs.common import SourceSelection
 
-        data, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
-                                               gyro_range, imu=imu, topic=topic, truth=False)
-        if decoded is not None:  # a session: its values are from_session's of the raw counts,
-            # converted again a block at a time while writing: only t and the counts (22 B per
-            # sample) stay beside the formatter, not the float arrays, the truth or the
-            # session's other columns (issue 19 item 1)
-            t, n, temp = data.t, data.n, data.temp is not None
-            raw, config = decoded.raw, decoded.config
-            del data, decoded
-            release()  # their heap pages too, before numba and the formatter load
-            _export_session(output, t, raw, config, temp)
-            console.print(f"[green]wrote[/] {escape(str(output))} ({n} samples)")
+        counts = load_session_counts(session, SourceSelection(imu=imu, topic=topic))
+        if counts is not None:  # a session: t and the raw counts only (22 B per sample), each
+            # count's text made once and looked up (io.imu_csv.write_session_csv): not the
+            # float arrays, the truth or the session's other columns beside the writer, and
+            # no numba (issue 19 item 1)
+            for note in counts.warnings:
+                warn(note)
+            _export_session(output, counts.t, counts.raw, counts.config, counts.temperature)
+            console.print(f"[green]wrote[/] {escape(str(output))} ({len(counts.t)} samples)")
             return
-    else:
-        data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
-                          imu=imu, topic=topic, truth=reference is not None)
+    data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
+                      imu=imu, topic=topic, truth=reference is not None)
     from dataclasses import replace
 
     from imucal.logs.common import FRD_TO_SENSOR, converted_from_frd

@@ -11,6 +11,7 @@ reference's. Numbers are written as numbers, never as per-sample Python objects.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -27,11 +28,12 @@ BLOCK_ROWS = 16384
 """Rows formatted per kernel call: its buffers (the block's values and their text, ≈ 260 B per
 row of 8 columns) are a fixed 4 MB, not 17 MB as at 65 536 rows (issue 19 item 1); the calls'
 own cost is still small against a block's formatting."""
-PLAIN_ROWS = 50_000
-"""A CSV of at most this many rows is written by :func:`format_rows_plain`: the same bytes,
-≈ 0.1 s for 24 k rows of 15 columns (the demo's flight report) where compiling the kernel
-takes ≈ 3 s on a first run and loading numba and the kernel from its cache 0.3-2 s (``fuse -o``
-of a short log; issue 19 item 3); the kernel is ≈ 2× as fast per row once loaded."""
+KERNEL_ROWS = 50_000
+"""A block of at least this many rows is written by the compiled kernel when numba is loaded
+already (a command whose analysis compiled kernels: loading the formatter's from the cache then
+costs ≈ 0.3 s, and it is ≈ 1.5× as fast per row as the vectorised cells); otherwise by
+:mod:`imucal.io.csv_cells` (numpy only: a CSV written by a command that compiles nothing never
+loads numba, issue 19 items 1 and 3)."""
 _ROW_BYTES = 24  # per value: sign, 16 digits/point/exponent, comma — with room to spare
 
 _P10 = np.array([10.0 ** i for i in range(23)])
@@ -217,27 +219,9 @@ def format_rows_reference(values: np.ndarray, kinds: Sequence[int], blank: bool)
     return ("\n".join(lines) + "\n").encode() if lines else b""
 
 
-def format_rows_plain(values: np.ndarray, kinds: Sequence[int], blank: bool) -> bytes:
-    """:func:`format_rows_reference`'s bytes at C speed: a run of rows by one ``%`` of the line
-    format repeated (Python's own formatting of every value, so the same text); a row with a
-    value to leave empty (``blank``, non-finite) by the reference itself."""
-    n = values.shape[0]
-    line = ",".join(FORMATS[k] for k in kinds) + "\n"
-    bad = np.flatnonzero(~np.isfinite(values).all(axis=1)) if blank else np.zeros(0, np.int64)
-    parts = []
-    s = 0
-    for r in [*bad.tolist(), n]:
-        if r > s:
-            parts.append(((line * (r - s)) % tuple(values[s:r].ravel().tolist())).encode())
-        if r < n:
-            parts.append(format_rows_reference(values[r:r + 1], kinds, blank))
-        s = r + 1
-    return b"".join(parts)
-
-
-def format_rows(values: np.ndarray, kinds: Sequence[int], blank: bool,
-                out: np.ndarray | None = None) -> bytes | memoryview:
-    """Rows of ``values`` (n × k float64) as CSV lines, identical to
+def format_rows_compiled(values: np.ndarray, kinds: Sequence[int], blank: bool,
+                         out: np.ndarray | None = None) -> bytes | memoryview:
+    """Rows of ``values`` (n × k float64) as CSV lines by the compiled kernel, identical to
     :func:`format_rows_reference`."""
     values = np.ascontiguousarray(values, dtype=np.float64)
     kind = np.asarray(kinds, np.int8)
@@ -256,6 +240,26 @@ def format_rows(values: np.ndarray, kinds: Sequence[int], blank: bool,
             return b"".join(parts)
         parts.append(format_rows_reference(values[done:done + 1], kinds, blank))
         done += 1
+
+
+def format_rows(values: np.ndarray, kinds: Sequence[int], blank: bool,
+                out: np.ndarray | None = None, compiled: bool | None = None,
+                ) -> bytes | memoryview:
+    """Rows of ``values`` (n × k float64) as CSV lines, identical to
+    :func:`format_rows_reference`: by the vectorised cells of :mod:`imucal.io.csv_cells`
+    (numpy only), or by the compiled kernel (``compiled``; None: when numba is loaded already
+    and there are at least :data:`KERNEL_ROWS` rows)."""
+    if compiled is None:
+        compiled = _kernel_pays(values.shape[0])
+    if compiled:
+        return format_rows_compiled(values, kinds, blank, out)
+    from imucal.io.csv_cells import format_rows_vectorised
+
+    return format_rows_vectorised(values, kinds, blank)
+
+
+def _kernel_pays(rows: int) -> bool:
+    return rows >= KERNEL_ROWS and "numba" in sys.modules
 
 
 def write_columns(path: str | Path, cols: dict[str, np.ndarray], blank: bool = True,
@@ -281,16 +285,14 @@ def write_blocks(path: str | Path, names: Sequence[str], n: int,
     kinds = [FIXED6 if c in fixed else GENERAL9 for c in names]
     rows = min(BLOCK_ROWS, max(n, 1))
     block = np.empty((rows, len(names)), np.float64)
-    out = np.empty(rows * len(names) * _ROW_BYTES + rows, np.uint8)
+    compiled = _kernel_pays(n)
+    out = np.empty(rows * len(names) * _ROW_BYTES + rows, np.uint8) if compiled else None
     with open(path, "wb") as f:
         f.write((",".join(names) + "\n").encode())
         for s in range(0, n, rows):
             m = min(rows, n - s)
             fill(s, s + m, block[:m])
-            if n <= PLAIN_ROWS:  # the same bytes (the kernel's contract) without numba
-                f.write(format_rows_plain(block[:m], kinds, blank))
-            else:
-                f.write(format_rows(block[:m], kinds, blank, out))
+            f.write(format_rows(block[:m], kinds, blank, out, compiled))
 
 
 _reference = format_rows_reference

@@ -310,24 +310,35 @@ def write_imu_csv(path: str | Path, data: ImuData, frame: str = "sensor") -> Non
 def write_session_csv(path: str | Path, t: np.ndarray, raw: np.ndarray, config: SensorConfig,
                       temp: bool = True) -> None:
     """:func:`write_imu_csv` of a session's samples at the nominal sensitivities (what
-    ``from_session`` gives), converted from the raw counts (N×7 int16) a block of rows at a
-    time: the same bytes without the N×7 float64 arrays beside the formatter (``imucal
-    export``; issue 19 item 1). ``temp`` False: no temp column (a log imported without
-    temperature)."""
-    from imucal.io.csv_format import write_blocks
+    ``from_session`` gives), from the raw counts (N×7 int16): every value is its count's, so
+    the text of each of the 65 536 counts of a sensor is made once (by the loader's own
+    conversion, :func:`imucal.io.imu_data.sample_values`) and a sample's is looked up — the
+    same bytes without the N×7 float64 arrays, and without numba (``imucal export``; issue 19
+    item 1). ``temp`` False: no temp column (a log imported without temperature)."""
+    from imucal.io.csv_cells import CountTable, count_table, write_count_columns
+    from imucal.io.csv_format import BLOCK_ROWS
     from imucal.io.imu_data import sample_values
 
     names = ["t", "ax", "ay", "az", "gx", "gy", "gz"] + (["temp"] if temp else [])
+    every = np.repeat(np.arange(-32768, 32768, dtype=np.int16)[:, None], 7, axis=1)
+    accel, gyro, tc = sample_values(every, config)
+    del every
+    made: list[tuple[np.ndarray, bool, CountTable]] = []
 
-    def fill(s: int, e: int, block: np.ndarray) -> None:
-        accel, gyro, tc = sample_values(raw[s:e], config)
-        block[:, 0] = t[s:e]
-        block[:, 1:4] = accel
-        block[:, 4:7] = gyro
-        if temp:
-            block[:, 7] = tc
+    def table(values: np.ndarray, last: bool) -> CountTable:  # one per sensor (its axes share
+        for v, lst, tab in made:                               # the sensitivity)
+            if lst == last and np.array_equal(v, values):
+                return tab
+        made.append((values, last, count_table(values, last)))
+        return made[-1][2]
 
-    write_blocks(path, names, len(t), fill, blank=True)
+    columns = [(i, table(accel[:, i], False)) for i in range(3)]
+    columns += [(4 + i, table(gyro[:, i], i == 2 and not temp)) for i in range(3)]
+    if temp:
+        columns.append((3, table(tc, True)))
+    with open(path, "wb") as f:
+        f.write((",".join(names) + "\n").encode())
+        write_count_columns(f, t, raw, columns, BLOCK_ROWS)
 
 
 def write_reference_csv(path: str | Path, t: np.ndarray, q: np.ndarray) -> None:

@@ -4,10 +4,12 @@
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from imucal._memory import release
+from imucal.algo.timebase import fit_timebase
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
 from imucal.io.imu_data import ImuData, from_session
@@ -15,7 +17,7 @@ from imucal.io.output import check_input_file
 from imucal.logs.common import DEFAULT_SELECTION, SourceSelection
 from imucal.session import records as mcap_records
 from imucal.session import schema as ss
-from imucal.session.model import Session
+from imucal.session.model import SensorConfig, Session
 from imucal.session.reader import read_session
 
 if TYPE_CHECKING:
@@ -53,43 +55,102 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
     or CSV), for callers that need both without reading the file twice. ``truth=False``: a
     simulated session's ground truth is let go before the samples are decoded (neither the
     data nor the session returned hold it: 56 B per sample off the load's peak)."""
-    from imucal.logs import log_kind, read_log
+    from imucal.logs import read_log
 
     path = Path(path)
+    sel = selection or DEFAULT_SELECTION
+    kind = _input_kind(path, sel)
+    if kind == "session":
+        session, found = _read_session_checked(path, truth)
+        data = from_session(session)
+        release()  # the reader's and the decoding's freed heap, before the analysis adds to it
+        data.notes.extend(found)
+        data.load_warnings.extend(found)
+        if session.samples == 0:
+            raise ImucalError(no_samples_reason(session, path))
+        return _enough(data, path), session
+    if kind != "csv":
+        return read_log(path, sel, kind), None
+    return plausible_csv(_enough(read_imu_csv(path, units), path), path, units), None
+
+
+def _input_kind(path: Path, sel: SourceSelection) -> str:
+    """"session", "csv" or the flight log's kind (imucal.logs.log_kind), refusing what none of
+    them reads."""
+    from imucal.logs import log_kind
+
     if not path.exists():
         raise ImucalError(f"{path}: no such file")
     check_input_file(path)  # a FIFO would block every reader below, /dev/zero never end
     kind = log_kind(path)
-    sel = selection or DEFAULT_SELECTION
     if kind is None and sel.topic not in (None, ss.SAMPLE_TOPIC) and is_session_file(path):
         kind = "rosbag"  # e.g. --topic /imu/data of a session: read as ROS tools read it
     if kind is not None:
-        return read_log(path, sel, kind), None
+        return kind
     if path.is_dir():
         raise ImucalError(f"{path}: is a directory (and not a ROS 2 bag: no metadata.yaml); give "
                           "a session .mcap, a flight log (.ulg, .bin) or a contract .csv")
     if sel.imu not in (None, 0):
         raise ImucalError(f"{path.name}: --imu {sel.imu}: an imucal session or CSV holds one IMU")
     if path.suffix.lower() == ".mcap" or is_session_file(path):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            session = read_session(path)
-        if not truth and session.truth is not None:
-            from dataclasses import replace
+        return "session"
+    return "csv"
 
-            session = replace(session, truth=None)
-        data = from_session(session)
-        release()  # the reader's and the decoding's freed heap, before the analysis adds to it
-        found = [str(w.message) for w in caught]
-        for doubt in (dead_sensor_doubt(session), config_doubt(session)):
-            if doubt is not None:
-                found.append(f"{path.name}: {doubt}")
-        data.notes.extend(found)
-        data.load_warnings.extend(found)
-        if session.samples == 0:
-            raise ImucalError(no_samples_reason(session, path))
-        return _enough(data, path), session
-    return plausible_csv(_enough(read_imu_csv(path, units), path), path, units), None
+
+def _read_session_checked(path: Path, truth: bool) -> tuple[Session, list[str]]:
+    """The session (``truth`` False: without its ground truth) and its warnings: the reader's
+    (damage), then the doubts about its counts (a dead sensor, a wrong range)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        session = read_session(path)
+    if not truth and session.truth is not None:
+        from dataclasses import replace
+
+        session = replace(session, truth=None)
+    found = [str(w.message) for w in caught]
+    for doubt in (dead_sensor_doubt(session), config_doubt(session)):
+        if doubt is not None:
+            found.append(f"{path.name}: {doubt}")
+    return session, found
+
+
+@dataclass(frozen=True)
+class SessionCounts:
+    """A session's samples as its raw counts and their instants: what ``imucal export`` writes
+    (the values are :func:`imucal.io.imu_data.sample_values` of the counts, a block at a time),
+    without the float arrays, the counter, the timestamps or the truth beside them."""
+
+    t: np.ndarray
+    """Sample instants, s, from the first sample (:func:`from_session`'s)."""
+    raw: np.ndarray
+    """N×7 int16 counts (accel xyz, temperature, gyro xyz)."""
+    config: SensorConfig
+    temperature: bool
+    """False for a session imported from a log without temperature (no temp column)."""
+    warnings: list[str]
+    """As :func:`load_imu_and_session` gives them in ``load_warnings``."""
+
+
+def load_session_counts(path: str | Path, selection: SourceSelection | None = None,
+                        ) -> SessionCounts | None:
+    """A session's t and raw counts (None when ``path`` is a flight log, a bag or a CSV: read
+    those with :func:`load_imu`), refused as :func:`load_imu` refuses it. Its peak is the
+    session's arrays and the time base's fit, 40-60 B per sample, not the 150 of loading it
+    whole (issue 19 item 1)."""
+    path = Path(path)
+    if _input_kind(path, selection or DEFAULT_SELECTION) != "session":
+        return None
+    session, found = _read_session_checked(path, truth=False)
+    if session.samples == 0:
+        raise ImucalError(no_samples_reason(session, path))
+    _check_enough(session.samples, path)
+    raw, config = session.raw, session.config
+    temperature = session.metadata.get("imucal.import", {}).get("temperature") != "none"
+    counter, device_time_us = session.unwrapped_counter(), session.device_time_us
+    del session  # its other arrays (the raw counter, the host's times) before the fit
+    release()
+    t = fit_timebase(counter, device_time_us).t
+    return SessionCounts(t, raw, config, temperature, found)
 
 
 def no_samples_reason(session: Session, path: Path,
@@ -187,10 +248,14 @@ heated boards hold 45–85 °C; nothing logs −100 or 200 °C and keeps measuri
 
 
 def _enough(data: ImuData, path: Path) -> ImuData:
-    if data.n < MIN_SAMPLES:
-        raise ImucalError(f"{path.name}: {data.n} sample(s): at least {MIN_SAMPLES} are needed "
-                          "(a sample rate needs two)")
+    _check_enough(data.n, path)
     return data
+
+
+def _check_enough(n: int, path: Path) -> None:
+    if n < MIN_SAMPLES:
+        raise ImucalError(f"{path.name}: {n} sample(s): at least {MIN_SAMPLES} are needed "
+                          "(a sample rate needs two)")
 
 
 def beyond_limits(values, limit: float):
