@@ -114,9 +114,9 @@ def _others(n: int, rate: float, t: Any, gyro: Any, accel: Any, q0: Any) -> None
     ms = allan.tau_grid(n, rate, "log")
     allan.oadev_sums(gyro, rate, ms)
     allan.oadev_sums((accel, gyro), rate, ms)
-    # CSV export
+    # the CSV formatter of long CSVs written where numba is loaded (report -o x.csv, fuse -o)
     csv_format.format_rows(np.column_stack([t, accel, gyro]),
-                           [csv_format.FIXED6] + [csv_format.GENERAL9] * 6, True)
+                           [csv_format.FIXED6] + [csv_format.GENERAL9] * 6, True, compiled=True)
     # the byte-level kernels: the serial frames' sync and CRC (capture), the ULog walk
     from imucal.device import serial_protocol
     from imucal.logs import ulog

@@ -154,6 +154,23 @@ def test_short_attitude_csv_without_numba(tmp_path):
     assert len(out.read_text().splitlines()) == 6000
 
 
+def test_export_without_numba(tmp_path):
+    """export of a session (each count's text looked up) and of a contract CSV (the vectorised
+    cells) never loads numba (issue 19 items 1 and 3); the bytes are the kernel's
+    (tests/test_csv_format.py holds both to Python's %)."""
+    code = ("import sys\nfrom imucal.cli import main\nsys.argv = ['imucal', *sys.argv[1:]]\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('numba', 'llvmlite', 'scipy', 'pandas') if m in "
+            "sys.modules), file=sys.stderr)")
+    first = tmp_path / "a.csv"
+    for src, out, loads in ((FLIGHT, first, "[]"), (first, tmp_path / "b.csv", "['pandas']")):
+        proc = subprocess.run([sys.executable, "-c", code, "export", str(src), "-o", str(out)],
+                              capture_output=True, text=True, timeout=300, check=True)
+        assert proc.stderr.strip().splitlines()[-1] == loads, proc.stderr  # (pandas reads a CSV)
+        assert out.read_text().splitlines()[0] == "t,ax,ay,az,gx,gy,gz,temp"
+    assert (tmp_path / "b.csv").read_bytes() == first.read_bytes()  # the CSV read back
+
+
 _WARMUP_COVERAGE = """
 import importlib, json, sys
 from pathlib import Path

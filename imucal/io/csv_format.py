@@ -1,12 +1,16 @@
 """Fast, exact writing of numeric CSV columns (docs/conventions.md §3): ``%.6f`` for time and
 ``%.9g`` for values, the same bytes as Python's ``%`` formatting (correctly rounded), written in
-blocks of rows by a compiled kernel instead of one Python string per value.
+blocks of rows instead of one Python string per value.
 
-The kernel rounds by scaling to an integer (one correctly rounded product; at an apparent tie
-the product's exact error decides, ties to even, as Python's correctly rounded conversion does);
-a NaN that is to be written as ``nan`` or a magnitude outside the plain range sends its row to
-:func:`format_rows_reference` (Python's own formatting), so the output is always the
-reference's. Numbers are written as numbers, never as per-sample Python objects."""
+A block is formatted by numpy (:mod:`imucal.io.csv_cells`: no numba, so that a command that
+compiles nothing, ``export`` above all, never loads numba and LLVM), or, in a process where
+numba is loaded already (a command whose analysis compiled kernels) and the CSV is long, by the
+compiled kernel here, ≈ 1.5× as fast per row. Both round by scaling to an integer (one
+correctly rounded product; at an apparent tie the product's exact error decides, ties to even,
+as Python's correctly rounded conversion does); a magnitude outside the plain range (or, for
+the kernel, a NaN to be written as ``nan``) sends its row to :func:`format_rows_reference`
+(Python's own formatting), so the output is always the reference's. Numbers are written as
+numbers, never as per-sample Python objects."""
 
 from __future__ import annotations
 
@@ -29,7 +33,7 @@ BLOCK_ROWS = 16384
 row of 8 columns) are a fixed 4 MB, not 17 MB as at 65 536 rows (issue 19 item 1); the calls'
 own cost is still small against a block's formatting."""
 KERNEL_ROWS = 50_000
-"""A block of at least this many rows is written by the compiled kernel when numba is loaded
+"""A CSV of at least this many rows is written by the compiled kernel when numba is loaded
 already (a command whose analysis compiled kernels: loading the formatter's from the cache then
 costs ≈ 0.3 s, and it is ≈ 1.5× as fast per row as the vectorised cells); otherwise by
 :mod:`imucal.io.csv_cells` (numpy only: a CSV written by a command that compiles nothing never
