@@ -159,9 +159,10 @@ def main() -> None:
         target = "" if ours.startswith("report") else f" (target ≤ {TIME_TARGET})"
         print(f"  {ours:12s} time / {peer}: best {best(ours) / best(peer):.2f}, per pair "
               + ", ".join(f"{r:.2f}" for r in pairs) + target)
+        above = (f"; above the load alone {(top(ours) - top('load only')) / dec[s]:+.2f}× "
+                 "decoded" if s == "real" else "")
         print(f"  {ours:12s} memory / decoded: {mem:.2f} (target ≤ {MEMORY_TARGET}); peak / "
-              f"{peer}'s {top(ours) / top(peer):.2f}; above the load alone "
-              f"{(top(ours) - top('load only')) / dec[s]:+.2f}× decoded")
+              f"{peer}'s {top(ours) / top(peer):.2f}{above}")
     print(f"  size ours {outs['export'].stat().st_size / 1e6:.0f} MB, "
           f"pyarrow {(WORK / 'peer.csv').stat().st_size / 1e6:.0f} MB")
 
