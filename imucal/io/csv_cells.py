@@ -75,8 +75,8 @@ def _two_product(x: np.ndarray, y: np.ndarray | float) -> tuple[np.ndarray, np.n
     c = 134217729.0 * x
     xh = c - (c - x)
     xl = x - xh
-    c = 134217729.0 * y
-    yh = c - (c - y)
+    cy = 134217729.0 * y
+    yh = cy - (cy - y)
     yl = y - yh
     lo = ((xh * yh - hi) + xh * yl + xl * yh) + xl * yl
     return hi, lo
