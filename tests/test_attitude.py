@@ -644,6 +644,31 @@ def test_smoother_pass_weights():
     assert w[0] > 1 - 1e-3 and abs(w[len(t) // 2] - 0.5) < 1e-4
 
 
+def test_blend_weight_spectra_after_decimation():
+    """blend_weight takes its spectra after _decimate (4 moving means of r samples, every r-th
+    kept): a 0.05 Hz tilt keeps its power to 1 %, and a strong vibration at 99.6 Hz (sampled
+    at 200 Hz; every r-th sample alone would fold it to 0.4 Hz) adds less than 10⁻⁴ of its
+    power to any bin below 1 Hz; the length (so Welch's segments) is kept."""
+    from scipy import signal
+
+    from imucal.algo.attitude.smoother import _decimate
+
+    fs, r = 200.0, 26
+    t = np.arange(int(600 * fs)) / fs
+    slow = 0.02 * np.sin(2 * np.pi * 0.05 * t)
+    vib = 0.3 * np.sin(2 * np.pi * 99.6 * t + 0.3)
+    y = _decimate(np.stack([slow, vib], axis=1), r)
+    assert len(y) == -(-len(t) // r)
+    f_full, p_full = signal.welch(slow, fs=fs, nperseg=int(60 * fs))
+    f_d, p_d = signal.welch(y, fs=fs / r, nperseg=int(60 * fs / r), axis=0)
+    k_full, k_d = np.argmax(p_full), np.argmax(p_d[:, 0])
+    assert abs(f_full[k_full] - f_d[k_d]) < 0.01
+    assert abs(p_d[:, 0].sum() / p_full.sum() - 1.0) < 0.01
+    vib_power = 0.3 ** 2 / 2
+    low = f_d < 1.0
+    assert np.all(p_d[low, 1] * (f_d[1] - f_d[0]) < 1e-4 * vib_power)
+
+
 def test_smoother_bias_where_the_backward_pass_starts_in_motion(tmp_path):
     """Flight seed 2 ends mid-manoeuvre, so the smoother's backward pass starts without an
     alignment: it must not learn its low-pass's start as bias (it did: 18 mrad/s near the end).

@@ -294,8 +294,16 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     e2 = np.cross(m, e1)
     x = np.stack([u @ e1, u @ e2], axis=1)
     del u, a_i
-    seg = min(n, int(60.0 * rate_hz))
-    f, px = signal.welch(x, fs=rate_hz, nperseg=seg, axis=0)
+    # the spectra only matter up to a few tens of ω_c (above it every term of the integrals
+    # falls as Ω⁻² or faster): taken at fs_d ≈ 100 f_c after an anti-alias low-pass
+    # (_decimate, its response at f_c 1 − 4·10⁻⁴; BROAD's 100 Hz: 13× fewer samples for
+    # Welch, its 60 s resolution kept)
+    r = max(1, min(int(rate_hz // (100.0 * math.sqrt(2.0) / (2.0 * math.pi * tau_s))),
+                   n // 256))
+    fs_d = rate_hz / r
+    x = _decimate(x, r)
+    seg = min(len(x), int(60.0 * fs_d))
+    f, px = signal.welch(x, fs=fs_d, nperseg=seg, axis=0)
     del x
     w_i = kernels.rotate(q_i, gyro - bias)  # the rate in frame I; about its vertical m
     del q_i
@@ -304,7 +312,7 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     for c in range(3):
         w_h[:, c] -= p_m * m[c]
     del p_m
-    _, pg = signal.welch(w_h, fs=rate_hz, nperseg=seg, axis=0)
+    _, pg = signal.welch(_decimate(w_h, r), fs=fs_d, nperseg=seg, axis=0)
     w = 2.0 * math.pi * f[1:]
     sx = px[1:].sum(axis=1)
     sv = gyro_scale_sigma ** 2 * pg[1:].sum(axis=1) / w ** 2
@@ -318,6 +326,21 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     if not den > 0:
         return 0.0
     return float(np.clip(np.sum(om2 * (sx - (1.0 + om2 ** 2) * sv) / d) / den, 0.0, 1.0))
+
+
+def _decimate(x: np.ndarray, r: int, passes: int = 4) -> np.ndarray:
+    """x (N×C) low-passed by ``passes`` centred moving means of r rows (sidelobes below
+    0.22⁴ ≈ 2·10⁻³: vibration folded into the low frequencies stays out) and every r-th row
+    kept."""
+    if r <= 1:
+        return x
+    y = x
+    h = r // 2
+    for _ in range(passes):  # centred, the ends held (the length kept: Welch's segments too)
+        c = np.zeros((len(y) + r, y.shape[1]))
+        np.cumsum(np.pad(y, ((h, r - 1 - h), (0, 0)), mode="edge"), axis=0, out=c[1:])
+        y = (c[r:] - c[:-r]) / r
+    return y[::r]
 
 
 def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
