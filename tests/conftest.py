@@ -52,6 +52,77 @@ def run_cli(*args: str, check: bool = True, stdin: str | None = None) -> subproc
     return proc
 
 
+def run_here(*args: str, check: bool = True, stdin: str | None = None) -> subprocess.CompletedProcess:
+    """``run_cli`` without the fresh interpreter: `imucal ARGS` through the real error boundary
+    (``imucal.cli.main``) in this process, its exit code, stdout and stderr returned as
+    ``run_cli`` returns them. Each subprocess pays ≈ 0.5–1 s of interpreter and library start-up;
+    use this wherever the fresh process itself is not what a test checks (start-up, imports,
+    signals, Ctrl-C, resource limits, the environment read at import keep ``run_cli``).
+
+    As strict as a subprocess about what reaches the user: Python's sys.stdout/stderr and the
+    file descriptors 1 and 2 (what C code writes) are both captured; stdin is empty (CI has
+    none); IMUCAL_DEBUG is unset; warnings start from Python's default filters with nothing
+    shown yet, as in a new process, and the boundary's warning hook is undone afterwards."""
+    import contextlib
+    import io
+    import tempfile
+    import warnings
+
+    from imucal.cli import main
+
+    argv, environ_debug = sys.argv, os.environ.pop("IMUCAL_DEBUG", None)
+    streams = {name: io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="backslashreplace",
+                                      write_through=True) for name in ("stdout", "stderr")}
+    fd_files = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved_fds = [os.dup(1), os.dup(2)]
+    code = 0
+    try:
+        os.dup2(fd_files[0].fileno(), 1)
+        os.dup2(fd_files[1].fileno(), 2)
+        sys.argv = ["imucal", *map(str, args)]
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(warnings.catch_warnings())
+            warnings.resetwarnings()
+            for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning,
+                             ResourceWarning):
+                warnings.simplefilter("ignore", category)
+            stack.enter_context(contextlib.redirect_stdout(streams["stdout"]))
+            stack.enter_context(contextlib.redirect_stderr(streams["stderr"]))
+            old_stdin = sys.stdin
+            sys.stdin = io.TextIOWrapper(io.BytesIO((stdin or "").encode()), encoding="utf-8")
+            stack.callback(setattr, sys, "stdin", old_stdin)
+            try:
+                main()
+            except SystemExit as exc:
+                if exc.code is None or isinstance(exc.code, int):
+                    code = exc.code or 0
+                else:  # sys.exit("text"): Python prints it and exits 1
+                    print(exc.code, file=sys.stderr)
+                    code = 1
+    finally:
+        sys.argv = argv
+        if environ_debug is not None:
+            os.environ["IMUCAL_DEBUG"] = environ_debug
+        os.dup2(saved_fds[0], 1)
+        os.dup2(saved_fds[1], 2)
+        for fd in saved_fds:
+            os.close(fd)
+    texts = []
+    for stream, raw in zip(streams.values(), fd_files, strict=True):
+        raw.seek(0)
+        text = stream.buffer.getvalue().decode("utf-8", "backslashreplace") + \
+            raw.read().decode("utf-8", "backslashreplace")
+        raw.close()
+        texts.append(text.replace("\r\n", "\n").replace("\r", "\n"))  # as text=True reads
+    proc = subprocess.CompletedProcess(["imucal", *map(str, args)], code, texts[0], texts[1])
+    if check and proc.returncode != 0:
+        raise AssertionError(f"imucal {' '.join(map(str, args))} failed ({proc.returncode}):\n"
+                             f"{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
 def run_in_process(capsys, *args) -> tuple[int, str, str]:
     """`imucal ARGS` in this process through the real error boundary (fast: no interpreter
     start-up): (exit code, stdout, stderr)."""
