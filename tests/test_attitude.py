@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, run_cli
+from conftest import SHARED_DATA, run_here
 
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.compensation import compensate
@@ -123,29 +123,29 @@ def test_quaternion_filter_any_attitude(multi_session):
 
 def test_fuse_cli_contract(tmp_path, flight_session):
     out = tmp_path / "att.csv"
-    obj = json.loads(run_cli("fuse", flight_session, "--method", "quaternion", "-o", out,
+    obj = json.loads(run_here("fuse", flight_session, "--method", "quaternion", "-o", out,
                              "--json").stdout)
     assert out.read_text().splitlines()[0] == "t,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz"
     assert obj["method"] == "quaternion" and obj["inclination_rmse_deg"] < 5
     assert "yaw" in obj["yaw_note"]
     # the same truth through a reference CSV and a contract CSV gives the same score
     csv, ref = tmp_path / "f.csv", tmp_path / "ref.csv"
-    run_cli("export", flight_session, "-o", csv, "--reference", ref)
-    obj2 = json.loads(run_cli("fuse", csv, "--method", "quaternion", "--reference", ref,
+    run_here("export", flight_session, "-o", csv, "--reference", ref)
+    obj2 = json.loads(run_here("fuse", csv, "--method", "quaternion", "--reference", ref,
                               "--json").stdout)
     assert obj2["inclination_rmse_deg"] == pytest.approx(obj["inclination_rmse_deg"], rel=1e-3)
-    human = run_cli("fuse", flight_session, "--gain", "0.95")
+    human = run_here("fuse", flight_session, "--gain", "0.95")
     assert "inclination RMSE" in human.stdout and "drifts" in human.stderr
 
 
 def test_sweep_cli_contract(flight_session):
-    obj = json.loads(run_cli("sweep", flight_session, "--gains", "0.8:1:0.05", "--json").stdout)
+    obj = json.loads(run_here("sweep", flight_session, "--gains", "0.8:1:0.05", "--json").stdout)
     assert obj["method"] == "complementary" and obj["gains"] == [0.8, 0.85, 0.9, 0.95, 1.0]
     assert len(obj["inclination_rmse_deg"]) == 5 and obj["best_gain"] in obj["gains"]
     best = obj["gains"][int(np.argmin(obj["inclination_rmse_deg"]))]
     assert obj["best_gain"] == best
     assert obj["equivalent_time_constant_s"][-1] is None  # K = 1: T = ∞
-    tc = json.loads(run_cli("sweep", flight_session, "--method", "compensation",
+    tc = json.loads(run_here("sweep", flight_session, "--method", "compensation",
                             "--time-constants", "1,5", "--json").stdout)
     assert tc["inclination_rmse_deg"][1] < tc["inclination_rmse_deg"][0]
 
@@ -221,8 +221,8 @@ def test_reference_free_sweep_without_truth(tmp_path, sim_dir):
 
     session = make_session(sim_dir, "hover", scenario="flight", seed=2, duration_s=120.0)
     csv = tmp_path / "flight.csv"
-    run_cli("export", session, "-o", csv)
-    obj = json.loads(run_cli("sweep", csv, "--gains", "0.8:0.995:0.015", "--json").stdout)
+    run_here("export", session, "-o", csv)
+    obj = json.loads(run_here("sweep", csv, "--gains", "0.8:0.995:0.015", "--json").stdout)
     assert obj["score"] == "reference_free_deg" and np.all(np.isfinite(obj["inclination_rmse_deg"]))
     d = load_imu(session)
     truth = sweep(d, "complementary", parse_range("0.8:0.995:0.015"), d.truth_q)
@@ -350,19 +350,19 @@ def test_complementary_time_constant_is_the_gain_at_the_rate(flight):
 
 
 def test_fuse_json_bias_over_time_and_sweep_time_constants(flight_session):
-    obj = json.loads(run_cli("fuse", flight_session, "--method", "quaternion", "--json").stdout)
+    obj = json.loads(run_here("fuse", flight_session, "--method", "quaternion", "--json").stdout)
     gb = obj["gyro_bias"]
     assert gb["units"] == "rad/s" and len(gb["t_s"]) == len(gb["estimate"]) == len(gb["sigma"])
     assert gb["final"] == obj["gyro_bias_estimate"] and all(s > 0 for s in gb["final_sigma"])
-    comp = json.loads(run_cli("fuse", flight_session, "--time-constant", "0.38",
+    comp = json.loads(run_here("fuse", flight_session, "--time-constant", "0.38",
                               "--json").stdout)
     rate = comp["rate_hz"]
     assert comp["parameters"]["effective_gain"] == pytest.approx(0.38 / (0.38 + 1 / rate))
-    sw = json.loads(run_cli("sweep", flight_session, "--method", "quaternion", "--json").stdout)
+    sw = json.loads(run_here("sweep", flight_session, "--method", "quaternion", "--json").stdout)
     assert {"method", "gains", "inclination_rmse_deg", "best_gain"} <= set(sw)
     assert sw["best_gain"] in sw["gains"] and any(sw["refined"])
     assert sw["best_time_constant_s"] == sw["best_gain"]  # τ is its own time constant
-    human = run_cli("sweep", flight_session, "--gains", "0.9,0.95,0.98", "--refine")
+    human = run_here("sweep", flight_session, "--gains", "0.9,0.95,0.98", "--refine")
     assert "best: K = " in human.stdout and "T = " in human.stdout
 
 
@@ -466,7 +466,7 @@ def test_preflight_calibration_on_an_idling_drone(tmp_path):
     truth = np.array(tp["gyro_bias"]) + np.array(tp["gyro_tempco"]) * (
         d.temp[-200:].mean() - tp["temp_ref_c"])
     out = tmp_path / "pf.json"
-    obj = json.loads(run_cli("calibrate", p, "--method", "preflight", "--latitude", "50.45",
+    obj = json.loads(run_here("calibrate", p, "--method", "preflight", "--latitude", "50.45",
                              "-o", out, "--json").stdout)
     b = np.array(obj["preflight"]["residual_bias"])
     assert np.abs(b - truth).max() < 0.005, (b, truth)
@@ -479,7 +479,7 @@ def test_preflight_calibration_on_an_idling_drone(tmp_path):
 def test_preflight_refuses_a_flight(flight_session):
     from conftest import assert_one_line_error
 
-    r = run_cli("calibrate", flight_session, "--method", "preflight", check=False)
+    r = run_here("calibrate", flight_session, "--method", "preflight", check=False)
     assert r.returncode == 2
     assert_one_line_error(r, "standing still")
 

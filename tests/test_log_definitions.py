@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import SHARED_DATA, assert_one_line_error, run_cli
+from conftest import SHARED_DATA, assert_one_line_error, run_here
 
 FLIGHT = SHARED_DATA / "flight_logs"
 needs_data = pytest.mark.skipif(not (FLIGHT / "test.BIN").exists(),
@@ -42,7 +42,7 @@ def _imu_fmt_flip(b: bytearray) -> None:
 @needs_data
 def test_a_damaged_field_name_skips_the_topic_and_names_it(tmp_path):
     path = _edited(tmp_path, "sample_log_small.ulg", "nameflip.ulg", _name_flip)
-    proc = run_cli("info", path, "--json")
+    proc = run_here("info", path, "--json")
     out = json.loads(proc.stdout)
     assert out["source"] == "PX4 ULog:sensor_accel+sensor_gyro[0]"
     lost = [w for w in out["log"]["warnings"] if "cannot be read" in w]
@@ -50,10 +50,10 @@ def test_a_damaged_field_name_skips_the_topic_and_names_it(tmp_path):
     assert "no gyro_rad[3] field" in lost[0] and "reading sensor_accel+sensor_gyro[0]" in lost[0]
     assert lost[0] in proc.stderr
     # the other sources stay readable, by name too
-    out = json.loads(run_cli("info", path, "--topic", "sensor_accel", "--imu", "1",
+    out = json.loads(run_here("info", path, "--topic", "sensor_accel", "--imu", "1",
                              "--json").stdout)
     assert out["source"] == "PX4 ULog:sensor_accel+sensor_gyro[1]" and out["samples"] == 6
-    assert_one_line_error(run_cli("fuse", path, "--topic", "sensor_combined", check=False),
+    assert_one_line_error(run_here("fuse", path, "--topic", "sensor_combined", check=False),
                           "--topic sensor_combined", "cannot be read", "gyro_rad[3]",
                           "sensor_accel+sensor_gyro[0]")
 
@@ -61,7 +61,7 @@ def test_a_damaged_field_name_skips_the_topic_and_names_it(tmp_path):
 @needs_data
 def test_a_damaged_field_type_names_the_source_lost(tmp_path):
     path = _edited(tmp_path, "sample_log_small.ulg", "defflip.ulg", _type_flip)
-    proc = run_cli("info", path, "--json")
+    proc = run_here("info", path, "--json")
     out = json.loads(proc.stdout)
     assert out["source"] == "PX4 ULog:sensor_accel+sensor_gyro[0]"
     lost = [w for w in out["log"]["warnings"] if "cannot be read" in w]
@@ -73,20 +73,20 @@ def test_a_damaged_field_type_names_the_source_lost(tmp_path):
 @needs_data
 def test_a_ulog_that_lost_sync_is_reported_damaged_not_misconfigured(tmp_path):
     path = _edited(tmp_path, "sample_log_small.ulg", "lostsync.ulg", lambda b: b.pop(32076))
-    proc = run_cli("info", path, check=False)
+    proc = run_here("info", path, check=False)
     assert_one_line_error(proc, "lostsync.ulg", "damaged", "breaks at byte 32079 of 921630",
                           "in the definitions", "could not be attributed")
     assert proc.returncode == 2 and "record again" not in proc.stderr
     # a log that holds no IMU topic keeps its own advice
     head = tmp_path / "head.ulg"
     head.write_bytes((FLIGHT / "sample_log_small.ulg").read_bytes()[:3000])
-    assert_one_line_error(run_cli("info", head, check=False), "no IMU data", "record again")
+    assert_one_line_error(run_here("info", head, check=False), "no IMU data", "record again")
 
 
 @needs_data
 def test_a_damaged_imu_fmt_record_is_named_in_the_source_choice(tmp_path):
     path = _edited(tmp_path, "test.BIN", "fmtflip.BIN", _imu_fmt_flip)
-    proc = run_cli("info", path, "--json")
+    proc = run_here("info", path, "--json")
     out = json.loads(proc.stdout)
     assert out["source"] == "ArduPilot DataFlash:IMU2[1]"
     lost = [w for w in out["log"]["warnings"] if "cannot be read" in w]
@@ -94,7 +94,7 @@ def test_a_damaged_imu_fmt_record_is_named_in_the_source_choice(tmp_path):
     assert "'QgfffffIIfBBHH'" in lost[0] and "damaged FMT record" in lost[0]
     assert "reading IMU2[1] instead" in lost[0] and "another sensor than IMU[0]" in lost[0]
     assert lost[0] in proc.stderr
-    proc = run_cli("drift", path, "--imu", "0", "--window", "4", check=False)
+    proc = run_here("drift", path, "--imu", "0", "--window", "4", check=False)
     assert_one_line_error(proc, "--imu 0", "cannot be read", "IMU[0] (45 records",
                           "IMU2[1] (45 samples")
     assert proc.returncode == 2
