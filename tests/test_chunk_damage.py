@@ -366,7 +366,7 @@ def test_a_damaged_lz4_frame_header_is_named_and_every_record_recovered(
         in message, message
     assert "skipped" not in message
     fixed = tmp_path / "fixed.mcap"
-    run_cli("repair", bad, "-o", fixed)
+    run_here("repair", bad, "-o", fixed)
     assert _mcap_reads_every_message(fixed)
     again = read_session(fixed)
     assert not again.truncated and np.array_equal(again.raw, raw)
