@@ -161,3 +161,22 @@ def test_report_decodes_the_session_once(tmp_path, monkeypatch, multi_session):
     result = CliRunner().invoke(app, ["report", str(multi_session), "-o", str(out)])
     assert result.exit_code == 0, result.output
     assert len(calls) == 1 and out.exists()
+
+
+@pytest.mark.parametrize("name", ["static", "flight", "multi_position"])
+def test_table_only_writes_the_same_table(tmp_path, name):
+    """report -o x.csv without --summary analyses only what the per-sample table shows (no
+    drift, temperature model or sweep): the same bytes as the table of the whole analysis."""
+    from imucal.analysis.report_plan import analyse
+    from imucal.io.load import load_imu
+    from imucal.report.session_report import write_csv
+
+    raw = load_imu(ROOT / "sample_logs" / f"{name}.mcap")
+    whole = analyse(raw, q_true=raw.truth_q)
+    table = analyse(raw, q_true=raw.truth_q, table_only=True)
+    assert table.drift is None and table.tempcal is None and table.sweep is None
+    assert (whole.drift is not None) == (name != "flight")  # what the table did without
+    assert bool(whole.fused) == (name == "flight") and bool(table.fused) == bool(whole.fused)
+    write_csv(tmp_path / "whole.csv", whole)
+    write_csv(tmp_path / "table.csv", table)
+    assert (tmp_path / "table.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
