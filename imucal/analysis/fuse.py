@@ -21,6 +21,7 @@ from imucal.algo.attitude.complementary import (
 )
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
 from imucal.algo.attitude.offline_bias import (
+    first_rest,
     initial_bias,
     rest_from_steady,
     steady_samples,
@@ -150,16 +151,6 @@ def _at_limit_warnings(method: str, bias: np.ndarray, limit_rad_s: float,
             f"{100 * at.any(axis=1).mean():.0f} % of the recording): the gyro bias is larger "
             "than the filter can follow and the attitude drifts; calibrate the gyro (imucal "
             "calibrate, then --calibration cal.json) or start the recording still"]
-
-
-def _alignment_bias(data: ImuData, notes: list[str], seconds: float = 1.0):
-    """The first ``seconds``' mean gyro and its 1σ (rad/s) when they are still (the filter
-    starts from them), else (None, None)."""
-    start = still_start(data.gyro, data.accel, data.rate_hz, seconds)
-    if start is None:
-        return None, None
-    notes.append(f"initial alignment over the first {seconds:g} s (still)")
-    return start
 
 
 def _unwrap_corrections(dd: np.ndarray) -> np.ndarray:
@@ -308,28 +299,112 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
             q = compensation_euler(g - b, a, t, fs, s.order, s.time_constant_s)
         return FuseResult("compensation", q, None, notes, warnings=warnings)
     if isinstance(s, QuaternionFuse):
-        b0, b0_sigma = _alignment_bias(data, notes)
-        r = run_quaternion_filter(g, a, t, initial_attitude(a, fs),
-                                  QuaternionFilterSettings(tau_s=s.tau_s), b0=b0,
+        b_rest, g_rest, b_first = _rest_bias(data, notes)
+        g_in = g if b_rest is None else g - b_rest
+        start = still_start(g_in, a, fs, 1.0)
+        if start is not None:
+            notes.append("initial alignment over the first 1 s (still)")
+        b0, b0_sigma = start or (None, None)
+        # started still, it learns the gravity there itself
+        qs = QuaternionFilterSettings(tau_s=s.tau_s, gravity_mps2=mpu6050.G0 if b_rest is None
+                                      else g_rest)
+        r = run_quaternion_filter(g_in, a, t, initial_attitude(a, fs), qs, b0=b0,
                                   b0_sigma=b0_sigma, temp=data.temp)
-        return FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
-                          _calibration_check(data))
+        del g_in
+        return _with_rest_bias(FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
+                                          _calibration_check(data, b_first)),
+                               data, b_rest, b_first is not None or bool(r.rest.any()))
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
         q, bq = vqf_attitude(g - b, a, t, offline=s.offline)
         warnings += _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
         return FuseResult(s.method, q, bq + b, notes, warnings=warnings)
-    settings = SmootherSettings(tau_s=s.tau_s)
+    b_rest, g_rest, b_first = _rest_bias(data, notes)
+    settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
+    g_in = g if b_rest is None else g - b_rest
     pieces = gap_pieces(t, step_cap(fs))
     if len(pieces) == 1:
-        q, bq, sigma = smooth(g, a, t, fs, settings, with_sigma=True, temp=data.temp)
+        q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp)
     else:  # each gap-free piece alone: the rotation across a gap links nothing
-        parts = [smooth(g[p], a[p], t[p], fs, settings, with_sigma=True,
+        parts = [smooth(g_in[p], a[p], t[p], fs, settings, with_sigma=True,
                         temp=None if data.temp is None else data.temp[p]) for p in pieces]
         q, bq, sigma = (np.concatenate([part[i] for part in parts]) for i in range(3))
         notes.append(f"smoothed in {len(pieces)} pieces between the gaps longer than "
                      f"{step_cap(fs):g} s")
-    return FuseResult("smoother", q, bq, notes, sigma, _calibration_check(data))
+    del g_in
+    return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
+                                      _calibration_check(data, b_first)), data, b_rest,
+                           b_first is not None)
+
+
+UNCALIBRATED_BIAS_DPS = 20.0
+"""The MPU-6050's zero-rate output tolerance, deg/s (datasheet: ±20 deg/s): the gyro bias of a
+board nobody calibrated is anywhere within it."""
+
+
+def _rest_bias(data: ImuData, notes: list[str]
+               ) -> tuple[np.ndarray | None, float, np.ndarray | None]:
+    """The quaternion filter's and the smoother's starting bias and gravity: when the
+    recording does not start still (they align themselves on a still start), the mean gyro of
+    its first rest (:func:`first_rest`, anywhere in the recording), removed before they run
+    (their own estimates then start near the truth), else None; the norm of the
+    accelerometer's mean at that rest (the nominal g0 without one); the rest's mean gyro (None
+    without a rest).
+
+    Both start from a prior of zero ± 0.5 deg/s unless the recording starts still, and judge
+    what they see by it: their rest gate refuses a rest whose rate is far from the estimate,
+    and a rate about the vertical that is the uncorrected bias (an uncalibrated MPU-6050's is
+    up to ±20 deg/s) looks like a turn. So a recording that starts in motion gave 68° and 42°
+    of inclination RMSE (the shipped flight without its first 10 s, docs/conventions.md §2's
+    inclination error), and the smoother's backward pass, which starts at the recording's
+    end, took the shipped flight's still start for a coordinated turn (6° off there). Their
+    turn detector compares the accelerometer's norm with the gravity seen at rest, g0 until
+    they have seen one: an uncalibrated accelerometer reads up to ≈ 1 m/s² more (the shipped
+    flight's 10.85 m/s²), so until a rest every yaw rate above 5 deg/s was a turn (the
+    smoother's backward pass left out the shipped flight's last 5 s: 3.0–4.0° there against
+    1.4–2.7°)."""
+    found = first_rest(data.gyro, data.accel, data.t, data.rate_hz, search_s=math.inf)
+    if found is None:
+        return None, mpu6050.G0, None
+    i, j = found
+    g_rest = float(np.linalg.norm(data.accel[i:j].mean(axis=0)))
+    b = data.gyro[i:j].mean(axis=0)
+    if still_start(data.gyro, data.accel, data.rate_hz, 1.0) is not None:
+        return None, g_rest, b
+    notes.append(f"gyro bias of the first rest (t = {data.t[i]:.1f} … {data.t[j - 1]:.1f} s) "
+                 f"removed before the filter, which estimates what is left: "
+                 f"{np.round(np.degrees(b), 4).tolist()} deg/s")
+    return b, g_rest, b
+
+
+def _with_rest_bias(r: FuseResult, data: ImuData, b_rest: np.ndarray | None,
+                    rest_seen: bool) -> FuseResult:
+    """The result of a method run on the gyro less ``b_rest`` (:func:`_rest_bias`): the bias
+    removed added back to its estimate. Without a rest (``rest_seen`` False: none found, nor
+    by the method itself) the estimate is the method's own from motion, which starts at zero
+    within a prior far narrower than the sensor's bias: a warning says so, and its σ is
+    widened by the bias a board may have (:data:`UNCALIBRATED_BIAS_DPS`, or
+    :data:`CALIBRATED_BIAS_LIMIT_DPS` after --calibration; uniform within ±, σ = bound/√3)."""
+    from imucal.io.calibration_file import CALIBRATION_APPLIED
+
+    if b_rest is not None:
+        if r.bias is not None:
+            r.bias += b_rest
+        return r
+    if rest_seen:
+        return r
+    calibrated = CALIBRATION_APPLIED in data.notes
+    bound = CALIBRATED_BIAS_LIMIT_DPS if calibrated else UNCALIBRATED_BIAS_DPS
+    if r.bias_sigma is not None:
+        np.sqrt(np.square(r.bias_sigma) + math.radians(bound) ** 2 / 3.0, out=r.bias_sigma)
+    what = "after --calibration a board's bias is still up to" if calibrated else \
+        "an uncalibrated MPU-6050's is up to"
+    r.warnings.append(
+        f"{r.method}: no rest in the recording to learn the gyro bias from (≥ 1 s still): its "
+        f"bias estimate comes from motion alone, from zero, and {what} ±{bound:g} deg/s, so "
+        "roll and pitch may be far off (its σ says so); calibrate the gyro (imucal calibrate, "
+        "then --calibration cal.json) or record ≥ 1 s still")
+    return r
 
 
 def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
@@ -338,14 +413,13 @@ def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
     return [slice(a, z) for a, z in zip(edges[:-1], edges[1:], strict=True) if z > a]
 
 
-def _calibration_check(data: ImuData) -> list[str]:
+def _calibration_check(data: ImuData, b: np.ndarray | None) -> list[str]:
     """:func:`calibrated_bias_warning` for the methods that remove no pre-flight bias: the
-    still start's bias (when the data are calibrated and start still)."""
+    first rest's bias ``b`` (when the data are calibrated and have a rest)."""
     from imucal.io.calibration_file import CALIBRATION_APPLIED
 
     if CALIBRATION_APPLIED not in data.notes:
         return []
-    b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
     w = None if b is None else calibrated_bias_warning(data, b)
     return [w] if w else []
 
