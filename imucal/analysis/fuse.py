@@ -433,6 +433,7 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
         return data.truth_q
     t = data.t
     check_reference_time_unit(data, t_ref, name)
+    t_ref = reference_clock(data, np.asarray(t_ref, float), name)
     q_ref = np.asarray(q_ref, float)
     i = np.clip(np.searchsorted(t_ref, t) - 1, 0, len(t_ref) - 2)
     span = t_ref[i + 1] - t_ref[i]
@@ -441,6 +442,29 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
     outside = (t < t_ref[0] - 1e-9) | (t > t_ref[-1] + 1e-9)
     q[outside] = np.nan
     return q
+
+
+def _overlap(a0: float, a1: float, b0: float, b1: float) -> float:
+    return max(0.0, min(a1, b1) - max(a0, b0))
+
+
+def reference_clock(data: ImuData, t_ref: np.ndarray, name: str) -> np.ndarray:
+    """A reference's t on the data's (seconds from the first sample): an input whose own clock
+    does not start at 0 (a CSV, ``data.t0_s``; its t is re-zeroed) is compared with a
+    reference on that clock (a motion-capture export and an IMU logger sharing one clock, or
+    rows of one logger) — read as such when its t range overlaps the input's own range at
+    least as much as the re-zeroed one (docs/conventions.md §3.2); else t is already seconds
+    from the first sample, as for a session or a flight log. Scoring it 10 s out of phase gave
+    41° where it was 2.2° (session 4, T9)."""
+    t0 = float(data.t0_s)
+    if t0 == 0.0 or not len(t_ref) or not data.n:
+        return t_ref
+    span = float(data.t[-1])
+    own = _overlap(float(t_ref[0]), float(t_ref[-1]), t0, t0 + span)
+    zeroed = _overlap(float(t_ref[0]), float(t_ref[-1]), 0.0, span)
+    if own > 0 and own >= zeroed:
+        return t_ref - t0
+    return t_ref
 
 
 REFERENCE_UNIT_RATIO = 100.0
@@ -481,9 +505,11 @@ def reference_coverage_warning(data: ImuData, q_ref: np.ndarray, name: str) -> s
     if frac >= REFERENCE_COVERAGE_WARN:
         return None
     if not ok.any():
+        own = f" or on the input's own clock (t = {data.t0_s:.6g} … " \
+            f"{data.t0_s + (data.t[-1] if data.n else 0.0):.6g} s)" if data.t0_s else ""
         raise ImucalError(f"{name}: no sample of the session lies within its times; its t must "
                           "be seconds from the session's first sample (t = 0 … "
-                          f"{data.t[-1] if data.n else 0.0:.1f} s)")
+                          f"{data.t[-1] if data.n else 0.0:.1f} s){own}")
     idx = np.flatnonzero(ok)
     return (f"{name} covers {100 * frac:.1f} % of the session (t = {data.t[idx[0]]:.1f} … "
             f"{data.t[idx[-1]]:.1f} s of 0 … {data.t[-1]:.1f} s): the inclination RMSE is over "

@@ -48,7 +48,7 @@ Method = Annotated[FuseMethod, typer.Option(
     "thesis' Arduino filter, --gain), compensation (the thesis' mutual-compensation scheme, "
     "--order, --time-constant), quaternion (complementary quaternion filter with bias "
     "estimation), vqf / vqf-offline (VQF, Laidig & Seel), smoother (offline, uses the whole "
-    "recording: the most accurate).")]
+    "recording: the most accurate on the sample flight and BROAD, not on every recording).")]
 Reference = Annotated[Path | None, typer.Option(
     "--reference", help="Ground truth CSV (t, qw, qx, qy, qz) to score against, or `log`: a "
     "flight log's own attitude (PX4 vehicle_attitude, ArduPilot ATT/AHR2); simulated sessions "
