@@ -292,7 +292,8 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     e1 = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(m, e1)
-    x = np.stack([u @ e1, u @ e2], axis=1)
+    # einsum, not BLAS (its threads stall on a loaded machine: 0.09–0.4 s per product at 1 M)
+    x = np.einsum("nj,kj->nk", u, np.stack([e1, e2]))
     del u, a_i
     # the spectra only matter up to a few tens of ω_c (above it every term of the integrals
     # falls as Ω⁻² or faster): taken at fs_d ≈ 100 f_c after an anti-alias low-pass
@@ -307,7 +308,7 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     del x
     w_i = kernels.rotate(q_i, gyro - bias)  # the rate in frame I; about its vertical m
     del q_i
-    p_m = w_i @ m
+    p_m = np.einsum("nj,j->n", w_i, m)
     w_h = w_i  # less its part about the vertical m, in place: it turns frame I, no tilt
     for c in range(3):
         w_h[:, c] -= p_m * m[c]
