@@ -495,9 +495,11 @@ def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
     """A whole drone flight (3 min, 1.5 g rotor vibration, 6 °C warming, coordinated turns,
     hovers turning in yaw), calibrated but 0.3 deg/s off: against the simulator's truth the
     bias estimate is right (within 0.005 rad/s) or its σ says it is not known that well
-    (|error| < 2σ: the vertical axis drifting with the warm-up in level flight, which 6 axes
-    do not observe, seed 1); the smoother's within 0.005 rad/s; the quaternion filter's
-    horizontal axes within 0.005 rad/s; inclination quaternion ≤ 1.1 × VQF, smoother ≤
+    (|error| < 2σ); the smoother's and the quaternion filter's within 0.005 rad/s on every
+    axis (the vertical one, which level flight does not observe, is carried through the
+    warm-up by the temperature coefficient learnt while idling on the ground: 2.0 mrad/s at
+    worst on seed 1, where it was 5.0 before the rest update counted the noise it measures);
+    inclination quaternion ≤ 1.1 × VQF, smoother ≤
     offline VQF, yaw drift of the quaternion filter ≤ VQF's and of the smoother ≤ offline
     VQF's (its drift smoother holds the vertical axis where the rests put it: 2-17° against
     21-91°; the two-pass Kalman bias before it drifted 22° on seed 0)."""
@@ -616,9 +618,10 @@ def test_flight_bias_and_smoother_against_offline_vqf(tmp_path, seed):
     """The demo's flight scenario (2 min, manoeuvres to ±60°, hovers that keep turning),
     calibrated but 0.3 deg/s off: both bias estimates within 0.005 rad/s of the truth after
     10 s, the quaternion filter ≤ 1.1 × VQF and the smoother ≤ offline VQF in inclination.
-    (Yaw drift against VQF's is not asserted here: on seeds 0 and 4 VQF's is smaller, by 0.06
-    and 0.03° of 1.4 and 2.8°, below what the start's noise and the bias's random walk decide —
-    bench_attitude.py prints it.)"""
+    (Yaw drift against VQF's is not asserted here: on seeds 2 and 3 VQF's 0.23 and 0.32° are
+    below what the same quaternion filter reaches given the simulator's true bias, 1.21 and
+    1.07°: the rest of the yaw error, not the bias estimate, decides them — bench_attitude.py
+    prints both.)"""
     p = tmp_path / "flight.mcap"
     simulate(SimSettings(scenario="flight", seed=seed)).write(p)
     d, truth = calibrated_with_truth(p)
