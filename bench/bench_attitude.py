@@ -17,7 +17,16 @@ calibration applied; BROAD: the mean of gyro − optical rate over the trial). "
 abstains": at every such sample and axis |error| < max(5 mrad/s, 2σ) — within the target, or
 the filter's own 1σ says it does not know to within it (a warming sensor's vertical axis in
 level flight, which nothing in 6 axes observes). Yaw drift: the largest heading error against
-the truth over the recording (6 axes have no heading reference).
+the truth over the recording (6 axes have no heading reference). Per simulated case the
+quaternion filter's yaw is also shown run with the simulator's true bias: the floor a bias
+estimate is judged against (the rest of the yaw error: the attitude's own, the gyro's random
+walk and the Earth's rate, which the truth leaves out). Coverage: the share of samples × axes
+after 10 s, and the axes of the final estimate (``fuse --json``'s ``gyro_bias.final`` and
+``final_sigma``), whose |error| ≤ 2σ. BROAD's truth (the median of gyro − optical rate over the
+trial) is itself uncertain by 0.1–1.5 mrad/s (its gyro counts 1.065 mrad/s steps; the median,
+the trimmed mean and the still start's mean differ by that), more than the σ after a rest.
+
+    python bench/bench_attitude.py --only sim --no-ahrs --seeds 6,7,8,9,10,11   # held out
 """
 
 from __future__ import annotations
