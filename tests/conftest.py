@@ -12,6 +12,48 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
+def _lock(path: Path, how: int):
+    """``path`` opened and flock-ed (``how``); closing the file releases the lock."""
+    import fcntl
+
+    f = open(path, "a+")
+    fcntl.flock(f.fileno(), how)
+    return f
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Under pytest-xdist (``-n 2``, the README's test command), a test marked ``alone`` runs
+    while no other worker runs anything: those measure real time (a live viewer's latency, an
+    emulated UART keeping up, a replay's bounded exit) and were written for a machine that runs
+    one test at a time. Every other item holds a shared lock on a file of this run for its
+    setup, call and teardown; an ``alone`` item holds it exclusively. A turnstile lock, taken
+    by every item before the shared one, lets a waiting ``alone`` item in before new shared
+    ones. The lock files are in the run's own temporary folder (a worker's basetemp is a
+    folder of it), which pytest removes with its old runs. Without xdist nothing changes."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    import fcntl
+
+    base = item.config._tmp_path_factory.getbasetemp().parent / "imucal-alone"
+    alone = item.get_closest_marker("alone") is not None
+    turn = _lock(base.with_suffix(".turn"), fcntl.LOCK_EX)
+    try:
+        held = _lock(base.with_suffix(".lock"), fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+    except BaseException:
+        turn.close()
+        raise
+    if not alone:
+        turn.close()
+    try:
+        yield
+    finally:
+        held.close()
+        if alone:
+            turn.close()
+
+
 @pytest.fixture(scope="session")
 def sim_dir(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("sim")
