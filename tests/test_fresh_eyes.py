@@ -312,7 +312,7 @@ def test_ctrl_c_in_a_command_is_one_interrupted_line_with_exit_130(capsys, monke
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(imucal.io.load, "load_imu_and_session", interrupted)
+    monkeypatch.setattr(imucal.io.load, "read_session", interrupted)  # while loading
     out = tmp_path / "x.csv"
     code, stdout, err = _main(capsys, "export", STATIC, "-o", out)
     assert code == 130 and stdout == ""
