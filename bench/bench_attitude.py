@@ -17,7 +17,16 @@ calibration applied; BROAD: the mean of gyro − optical rate over the trial). "
 abstains": at every such sample and axis |error| < max(5 mrad/s, 2σ) — within the target, or
 the filter's own 1σ says it does not know to within it (a warming sensor's vertical axis in
 level flight, which nothing in 6 axes observes). Yaw drift: the largest heading error against
-the truth over the recording (6 axes have no heading reference).
+the truth over the recording (6 axes have no heading reference). Per simulated case the
+quaternion filter's yaw is also shown run with the simulator's true bias: the floor a bias
+estimate is judged against (the rest of the yaw error: the attitude's own, the gyro's random
+walk and the Earth's rate, which the truth leaves out). Coverage: the share of samples × axes
+after 10 s, and the axes of the final estimate (``fuse --json``'s ``gyro_bias.final`` and
+``final_sigma``), whose |error| ≤ 2σ. BROAD's truth (the median of gyro − optical rate over the
+trial) is itself uncertain by 0.1–1.5 mrad/s (its gyro counts 1.065 mrad/s steps; the median,
+the trimmed mean and the still start's mean differ by that), more than the σ after a rest.
+
+    python bench/bench_attitude.py --only sim --no-ahrs --seeds 6,7,8,9,10,11   # held out
 """
 
 from __future__ import annotations
@@ -186,7 +195,30 @@ def _right_or_abstains(r, t: np.ndarray, truth: np.ndarray) -> bool | None:
     return bool(np.all(e < np.maximum(0.005, 2.0 * np.asarray(r.bias_sigma)[sel])))
 
 
-def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None) -> dict:
+def _coverage(r, t: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
+    """The quaternion filter's σ against its error: the fraction of the samples × axes after
+    the first 10 s with |error| ≤ 2σ, and the axes of the final estimate (fuse --json's
+    gyro_bias.final and final_sigma) within 2σ."""
+    sel = t > t[0] + 10.0
+    e = np.abs(np.asarray(r.bias)[sel] - truth[sel])
+    sg = np.asarray(r.bias_sigma)[sel]
+    return float(np.mean(e <= 2.0 * sg)), int(np.sum(e[-1] <= 2.0 * sg[-1]))
+
+
+def _oracle_yaw_deg(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray) -> float:
+    """The quaternion filter's yaw drift given the simulator's true bias (no estimate): what
+    the rest of the yaw error (the attitude's own, the gyro's random walk and the Earth's rate,
+    which the truth leaves out) costs, the floor a bias estimate is judged against."""
+    from imucal.algo.attitude.quaternion_filter import run_quaternion_filter
+    from imucal.algo.attitude.tilt import initial_attitude
+
+    r = run_quaternion_filter(d.gyro, d.accel, d.t, initial_attitude(d.accel, d.rate_hz),
+                              bias=truth_bias)
+    return _yaw_drift_deg(r.q, q_true)
+
+
+def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
+         oracle: bool = False) -> dict:
     row = {}
     for m in COMPARED:
         t0 = time.perf_counter()
@@ -195,6 +227,9 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None) -> d
         row[m] = (inclination_rmse_deg(r.q, q_true, mask), _yaw_drift_deg(r.q, q_true),
                   _bias_error(r.bias, d.t, truth_bias), d.n / el,
                   _right_or_abstains(r, d.t, truth_bias))
+        if m == "quaternion":
+            row["coverage"] = _coverage(r, d.t, truth_bias)
+    row["oracle"] = _oracle_yaw_deg(d, q_true, truth_bias) if oracle else None
     return row
 
 
@@ -231,6 +266,19 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
               f"VQF {w[3]:.2f}°, smoother {w[4]:.2f}° vs offline {w[5]:.2f}°")
     print("  met in " + ", ".join(f"{sum(c[1][i] for c in checks)}/{len(checks)}" for i in
                                   range(len(checks[0][1]))) + " cases")
+    print("quaternion filter per case: yaw drift against VQF's"
+          + (" and the same filter's with the true bias (the floor a bias estimate is judged "
+             "against)" if rows[0][1]["oracle"] is not None else "")
+          + "; its bias σ against its error (samples × axes after 10 s within 2σ; axes of "
+          "the final estimate, fuse --json's final and final_sigma, within 2σ)")
+    for name, row in rows:
+        cov, end = row["coverage"]
+        orc = f", true-bias {row['oracle']:6.2f}°" if row["oracle"] is not None else ""
+        print(f"  {name[:28]:28s} yaw {row['quaternion'][1]:6.2f}° vs VQF {row['vqf'][1]:6.2f}°"
+              f"{orc}; within 2σ: {100 * cov:5.1f} % of samples, final {end}/3 axes")
+    covs = [row["coverage"] for _, row in rows]
+    print(f"  coverage: {100 * np.mean([c[0] for c in covs]):.1f} % of samples, final estimate "
+          f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
     speeds = {m: np.mean([row[m][3] for _, row in rows]) for m in COMPARED}
     print("  mean speed, M samples/s: " + ", ".join(f"{m} {v / 1e6:.2f}" for m, v in
                                                    speeds.items()))
@@ -268,7 +316,7 @@ def simulated(seeds: list[int]) -> None:
             p = Path(tmp) / "s.mcap"
             simulate(st).write(p)
             d, truth = calibrated_with_truth(p)
-            rows.append((name, _row(d, d.truth_q, truth)))
+            rows.append((name, _row(d, d.truth_q, truth, oracle=True)))
     _print_rows("simulated flights (calibrated, gyro bias 0.3 deg/s off): inclination RMSE, "
                 "yaw drift, bias error", rows)
 

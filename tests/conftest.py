@@ -12,6 +12,48 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
+def _lock(path: Path, how: int):
+    """``path`` opened and flock-ed (``how``); closing the file releases the lock."""
+    import fcntl
+
+    f = open(path, "a+")
+    fcntl.flock(f.fileno(), how)
+    return f
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Under pytest-xdist (``-n 2``, the README's test command), a test marked ``alone`` runs
+    while no other worker runs anything: those measure real time (a live viewer's latency, an
+    emulated UART keeping up, a replay's bounded exit) and were written for a machine that runs
+    one test at a time. Every other item holds a shared lock on a file of this run for its
+    setup, call and teardown; an ``alone`` item holds it exclusively. A turnstile lock, taken
+    by every item before the shared one, lets a waiting ``alone`` item in before new shared
+    ones. The lock files are in the run's own temporary folder (a worker's basetemp is a
+    folder of it), which pytest removes with its old runs. Without xdist nothing changes."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    import fcntl
+
+    base = item.config._tmp_path_factory.getbasetemp().parent / "imucal-alone"
+    alone = item.get_closest_marker("alone") is not None
+    turn = _lock(base.with_suffix(".turn"), fcntl.LOCK_EX)
+    try:
+        held = _lock(base.with_suffix(".lock"), fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+    except BaseException:
+        turn.close()
+        raise
+    if not alone:
+        turn.close()
+    try:
+        yield
+    finally:
+        held.close()
+        if alone:
+            turn.close()
+
+
 @pytest.fixture(scope="session")
 def sim_dir(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("sim")
@@ -46,6 +88,77 @@ def run_cli(*args: str, check: bool = True, stdin: str | None = None) -> subproc
     env.pop("IMUCAL_DEBUG", None)
     proc = subprocess.run([sys.executable, "-m", "imucal", *map(str, args)], capture_output=True,
                           text=True, env=env, input=stdin, timeout=300)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"imucal {' '.join(map(str, args))} failed ({proc.returncode}):\n"
+                             f"{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def run_here(*args: str, check: bool = True, stdin: str | None = None) -> subprocess.CompletedProcess:
+    """``run_cli`` without the fresh interpreter: `imucal ARGS` through the real error boundary
+    (``imucal.cli.main``) in this process, its exit code, stdout and stderr returned as
+    ``run_cli`` returns them. Each subprocess pays ≈ 0.5–1 s of interpreter and library start-up;
+    use this wherever the fresh process itself is not what a test checks (start-up, imports,
+    signals, Ctrl-C, resource limits, the environment read at import keep ``run_cli``).
+
+    As strict as a subprocess about what reaches the user: Python's sys.stdout/stderr and the
+    file descriptors 1 and 2 (what C code writes) are both captured; stdin is empty (CI has
+    none); IMUCAL_DEBUG is unset; warnings start from Python's default filters with nothing
+    shown yet, as in a new process, and the boundary's warning hook is undone afterwards."""
+    import contextlib
+    import io
+    import tempfile
+    import warnings
+
+    from imucal.cli import main
+
+    argv, environ_debug = sys.argv, os.environ.pop("IMUCAL_DEBUG", None)
+    streams = {name: io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="backslashreplace",
+                                      write_through=True) for name in ("stdout", "stderr")}
+    fd_files = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved_fds = [os.dup(1), os.dup(2)]
+    code = 0
+    try:
+        os.dup2(fd_files[0].fileno(), 1)
+        os.dup2(fd_files[1].fileno(), 2)
+        sys.argv = ["imucal", *map(str, args)]
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(warnings.catch_warnings())
+            warnings.resetwarnings()
+            for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning,
+                             ResourceWarning):
+                warnings.simplefilter("ignore", category)
+            stack.enter_context(contextlib.redirect_stdout(streams["stdout"]))
+            stack.enter_context(contextlib.redirect_stderr(streams["stderr"]))
+            old_stdin = sys.stdin
+            sys.stdin = io.TextIOWrapper(io.BytesIO((stdin or "").encode()), encoding="utf-8")
+            stack.callback(setattr, sys, "stdin", old_stdin)
+            try:
+                main()
+            except SystemExit as exc:
+                if exc.code is None or isinstance(exc.code, int):
+                    code = exc.code or 0
+                else:  # sys.exit("text"): Python prints it and exits 1
+                    print(exc.code, file=sys.stderr)
+                    code = 1
+    finally:
+        sys.argv = argv
+        if environ_debug is not None:
+            os.environ["IMUCAL_DEBUG"] = environ_debug
+        os.dup2(saved_fds[0], 1)
+        os.dup2(saved_fds[1], 2)
+        for fd in saved_fds:
+            os.close(fd)
+    texts = []
+    for stream, raw in zip(streams.values(), fd_files, strict=True):
+        raw.seek(0)
+        text = stream.buffer.getvalue().decode("utf-8", "backslashreplace") + \
+            raw.read().decode("utf-8", "backslashreplace")
+        raw.close()
+        texts.append(text.replace("\r\n", "\n").replace("\r", "\n"))  # as text=True reads
+    proc = subprocess.CompletedProcess(["imucal", *map(str, args)], code, texts[0], texts[1])
     if check and proc.returncode != 0:
         raise AssertionError(f"imucal {' '.join(map(str, args))} failed ({proc.returncode}):\n"
                              f"{proc.stdout}\n{proc.stderr}")

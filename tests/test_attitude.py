@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, run_cli
+from conftest import SHARED_DATA, run_here
 
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.compensation import compensate
@@ -123,29 +123,29 @@ def test_quaternion_filter_any_attitude(multi_session):
 
 def test_fuse_cli_contract(tmp_path, flight_session):
     out = tmp_path / "att.csv"
-    obj = json.loads(run_cli("fuse", flight_session, "--method", "quaternion", "-o", out,
+    obj = json.loads(run_here("fuse", flight_session, "--method", "quaternion", "-o", out,
                              "--json").stdout)
     assert out.read_text().splitlines()[0] == "t,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz"
     assert obj["method"] == "quaternion" and obj["inclination_rmse_deg"] < 5
     assert "yaw" in obj["yaw_note"]
     # the same truth through a reference CSV and a contract CSV gives the same score
     csv, ref = tmp_path / "f.csv", tmp_path / "ref.csv"
-    run_cli("export", flight_session, "-o", csv, "--reference", ref)
-    obj2 = json.loads(run_cli("fuse", csv, "--method", "quaternion", "--reference", ref,
+    run_here("export", flight_session, "-o", csv, "--reference", ref)
+    obj2 = json.loads(run_here("fuse", csv, "--method", "quaternion", "--reference", ref,
                               "--json").stdout)
     assert obj2["inclination_rmse_deg"] == pytest.approx(obj["inclination_rmse_deg"], rel=1e-3)
-    human = run_cli("fuse", flight_session, "--gain", "0.95")
+    human = run_here("fuse", flight_session, "--gain", "0.95")
     assert "inclination RMSE" in human.stdout and "drifts" in human.stderr
 
 
 def test_sweep_cli_contract(flight_session):
-    obj = json.loads(run_cli("sweep", flight_session, "--gains", "0.8:1:0.05", "--json").stdout)
+    obj = json.loads(run_here("sweep", flight_session, "--gains", "0.8:1:0.05", "--json").stdout)
     assert obj["method"] == "complementary" and obj["gains"] == [0.8, 0.85, 0.9, 0.95, 1.0]
     assert len(obj["inclination_rmse_deg"]) == 5 and obj["best_gain"] in obj["gains"]
     best = obj["gains"][int(np.argmin(obj["inclination_rmse_deg"]))]
     assert obj["best_gain"] == best
     assert obj["equivalent_time_constant_s"][-1] is None  # K = 1: T = ∞
-    tc = json.loads(run_cli("sweep", flight_session, "--method", "compensation",
+    tc = json.loads(run_here("sweep", flight_session, "--method", "compensation",
                             "--time-constants", "1,5", "--json").stdout)
     assert tc["inclination_rmse_deg"][1] < tc["inclination_rmse_deg"][0]
 
@@ -221,8 +221,8 @@ def test_reference_free_sweep_without_truth(tmp_path, sim_dir):
 
     session = make_session(sim_dir, "hover", scenario="flight", seed=2, duration_s=120.0)
     csv = tmp_path / "flight.csv"
-    run_cli("export", session, "-o", csv)
-    obj = json.loads(run_cli("sweep", csv, "--gains", "0.8:0.995:0.015", "--json").stdout)
+    run_here("export", session, "-o", csv)
+    obj = json.loads(run_here("sweep", csv, "--gains", "0.8:0.995:0.015", "--json").stdout)
     assert obj["score"] == "reference_free_deg" and np.all(np.isfinite(obj["inclination_rmse_deg"]))
     d = load_imu(session)
     truth = sweep(d, "complementary", parse_range("0.8:0.995:0.015"), d.truth_q)
@@ -350,19 +350,19 @@ def test_complementary_time_constant_is_the_gain_at_the_rate(flight):
 
 
 def test_fuse_json_bias_over_time_and_sweep_time_constants(flight_session):
-    obj = json.loads(run_cli("fuse", flight_session, "--method", "quaternion", "--json").stdout)
+    obj = json.loads(run_here("fuse", flight_session, "--method", "quaternion", "--json").stdout)
     gb = obj["gyro_bias"]
     assert gb["units"] == "rad/s" and len(gb["t_s"]) == len(gb["estimate"]) == len(gb["sigma"])
     assert gb["final"] == obj["gyro_bias_estimate"] and all(s > 0 for s in gb["final_sigma"])
-    comp = json.loads(run_cli("fuse", flight_session, "--time-constant", "0.38",
+    comp = json.loads(run_here("fuse", flight_session, "--time-constant", "0.38",
                               "--json").stdout)
     rate = comp["rate_hz"]
     assert comp["parameters"]["effective_gain"] == pytest.approx(0.38 / (0.38 + 1 / rate))
-    sw = json.loads(run_cli("sweep", flight_session, "--method", "quaternion", "--json").stdout)
+    sw = json.loads(run_here("sweep", flight_session, "--method", "quaternion", "--json").stdout)
     assert {"method", "gains", "inclination_rmse_deg", "best_gain"} <= set(sw)
     assert sw["best_gain"] in sw["gains"] and any(sw["refined"])
     assert sw["best_time_constant_s"] == sw["best_gain"]  # τ is its own time constant
-    human = run_cli("sweep", flight_session, "--gains", "0.9,0.95,0.98", "--refine")
+    human = run_here("sweep", flight_session, "--gains", "0.9,0.95,0.98", "--refine")
     assert "best: K = " in human.stdout and "T = " in human.stdout
 
 
@@ -466,7 +466,7 @@ def test_preflight_calibration_on_an_idling_drone(tmp_path):
     truth = np.array(tp["gyro_bias"]) + np.array(tp["gyro_tempco"]) * (
         d.temp[-200:].mean() - tp["temp_ref_c"])
     out = tmp_path / "pf.json"
-    obj = json.loads(run_cli("calibrate", p, "--method", "preflight", "--latitude", "50.45",
+    obj = json.loads(run_here("calibrate", p, "--method", "preflight", "--latitude", "50.45",
                              "-o", out, "--json").stdout)
     b = np.array(obj["preflight"]["residual_bias"])
     assert np.abs(b - truth).max() < 0.005, (b, truth)
@@ -479,7 +479,7 @@ def test_preflight_calibration_on_an_idling_drone(tmp_path):
 def test_preflight_refuses_a_flight(flight_session):
     from conftest import assert_one_line_error
 
-    r = run_cli("calibrate", flight_session, "--method", "preflight", check=False)
+    r = run_here("calibrate", flight_session, "--method", "preflight", check=False)
     assert r.returncode == 2
     assert_one_line_error(r, "standing still")
 
@@ -495,9 +495,11 @@ def test_drone_bias_right_or_abstains_and_targets(tmp_path, seed):
     """A whole drone flight (3 min, 1.5 g rotor vibration, 6 °C warming, coordinated turns,
     hovers turning in yaw), calibrated but 0.3 deg/s off: against the simulator's truth the
     bias estimate is right (within 0.005 rad/s) or its σ says it is not known that well
-    (|error| < 2σ: the vertical axis drifting with the warm-up in level flight, which 6 axes
-    do not observe, seed 1); the smoother's within 0.005 rad/s; the quaternion filter's
-    horizontal axes within 0.005 rad/s; inclination quaternion ≤ 1.1 × VQF, smoother ≤
+    (|error| < 2σ); the smoother's and the quaternion filter's within 0.005 rad/s on every
+    axis (the vertical one, which level flight does not observe, is carried through the
+    warm-up by the temperature coefficient learnt while idling on the ground: 2.0 mrad/s at
+    worst on seed 1, where it was 5.0 before the rest update counted the noise it measures);
+    inclination quaternion ≤ 1.1 × VQF, smoother ≤
     offline VQF, yaw drift of the quaternion filter ≤ VQF's and of the smoother ≤ offline
     VQF's (its drift smoother holds the vertical axis where the rests put it: 2-17° against
     21-91°; the two-pass Kalman bias before it drifted 22° on seed 0)."""
@@ -616,9 +618,10 @@ def test_flight_bias_and_smoother_against_offline_vqf(tmp_path, seed):
     """The demo's flight scenario (2 min, manoeuvres to ±60°, hovers that keep turning),
     calibrated but 0.3 deg/s off: both bias estimates within 0.005 rad/s of the truth after
     10 s, the quaternion filter ≤ 1.1 × VQF and the smoother ≤ offline VQF in inclination.
-    (Yaw drift against VQF's is not asserted here: on seeds 0 and 4 VQF's is smaller, by 0.06
-    and 0.03° of 1.4 and 2.8°, below what the start's noise and the bias's random walk decide —
-    bench_attitude.py prints it.)"""
+    (Yaw drift against VQF's is not asserted here: on seeds 2 and 3 VQF's 0.23 and 0.32° are
+    below what the same quaternion filter reaches given the simulator's true bias, 1.21 and
+    1.07°: the rest of the yaw error, not the bias estimate, decides them — bench_attitude.py
+    prints both.)"""
     p = tmp_path / "flight.mcap"
     simulate(SimSettings(scenario="flight", seed=seed)).write(p)
     d, truth = calibrated_with_truth(p)
@@ -642,6 +645,31 @@ def test_smoother_pass_weights():
     assert w[-1] < 1e-3 and abs(w[len(t) // 2] - 0.5) < 1e-4 and np.all(np.diff(w) <= 0)
     w = pass_weights(t, False, True, 3.0)
     assert w[0] > 1 - 1e-3 and abs(w[len(t) // 2] - 0.5) < 1e-4
+
+
+def test_blend_weight_spectra_after_decimation():
+    """blend_weight takes its spectra after _decimate (4 moving means of r samples, every r-th
+    kept): a 0.05 Hz tilt keeps its power to 1 %, and a strong vibration at 99.6 Hz (sampled
+    at 200 Hz; every r-th sample alone would fold it to 0.4 Hz) adds less than 10⁻⁴ of its
+    power to any bin below 1 Hz; the length (so Welch's segments) is kept."""
+    from scipy import signal
+
+    from imucal.algo.attitude.smoother import _decimate
+
+    fs, r = 200.0, 26
+    t = np.arange(int(600 * fs)) / fs
+    slow = 0.02 * np.sin(2 * np.pi * 0.05 * t)
+    vib = 0.3 * np.sin(2 * np.pi * 99.6 * t + 0.3)
+    y = _decimate(np.stack([slow, vib], axis=1), r)
+    assert len(y) == -(-len(t) // r)
+    f_full, p_full = signal.welch(slow, fs=fs, nperseg=int(60 * fs))
+    f_d, p_d = signal.welch(y, fs=fs / r, nperseg=int(60 * fs / r), axis=0)
+    k_full, k_d = np.argmax(p_full), np.argmax(p_d[:, 0])
+    assert abs(f_full[k_full] - f_d[k_d]) < 0.01
+    assert abs(p_d[:, 0].sum() / p_full.sum() - 1.0) < 0.01
+    vib_power = 0.3 ** 2 / 2
+    low = f_d < 1.0
+    assert np.all(p_d[low, 1] * (f_d[1] - f_d[0]) < 1e-4 * vib_power)
 
 
 def test_smoother_bias_where_the_backward_pass_starts_in_motion(tmp_path):

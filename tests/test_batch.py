@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_here
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,6 +26,9 @@ ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM
 
 def _cli(*args: str, cwd: Path, timeout: float = 600,
          env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """A fresh `python -m imucal` process: for a cluster, and for the single-file runs a row is
+    compared with (their BLAS threads set by the environment at start-up). Serial batch runs
+    and refusals run in-process (conftest.run_here)."""
     return subprocess.run([sys.executable, "-m", "imucal", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=timeout, env=dict(os.environ, **(env or {})))
 
@@ -47,8 +51,8 @@ def sessions(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def serial_doc(sessions) -> dict:
-    r = _cli("batch", "calibrate", str(sessions), "--latitude", "50", "--workers", "0",
-             "--json", cwd=sessions)
+    r = run_here("batch", "calibrate", str(sessions), "--latitude", "50", "--workers", "0",
+                 "--json", check=False)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
 
@@ -164,8 +168,8 @@ def test_corrupt_files_are_error_rows_and_exit_1(sessions, tmp_path):
     csv = tmp_path / "empty.csv"
     csv.write_text("t,ax,ay,az,gx,gy,gz\n")
     out = tmp_path / "summary.csv"
-    r = _cli("batch", "calibrate", str(good), str(bad), str(cut), str(csv), "--workers", "0",
-             "--json", "-o", str(out), cwd=tmp_path)
+    r = run_here("batch", "calibrate", str(good), str(bad), str(cut), str(csv), "--workers", "0",
+                 "--json", "-o", str(out), check=False)
     assert r.returncode == 1, r.stderr
     doc = json.loads(r.stdout)
     assert doc["failed"] == 3
@@ -175,7 +179,7 @@ def test_corrupt_files_are_error_rows_and_exit_1(sessions, tmp_path):
         x = rows[name]
         assert not x["ok"] and x["error"] and "\n" not in x["error"]
         assert "internal error" not in x["error"]
-        single = _cli("calibrate", str(tmp_path / name), cwd=tmp_path)
+        single = run_here("calibrate", str(tmp_path / name), check=False)
         assert single.returncode == 2
         assert single.stderr.strip() == f"imucal: error: {x['error']}"  # the same one line
     lines = out.read_text().splitlines()
@@ -206,8 +210,8 @@ def test_summary_flags_the_odd_board_robustly():
 def test_batch_report_writes_each_report_and_the_html_summary(sessions, tmp_path):
     files = [str(sessions / f"board0{i}.mcap") for i in (1, 2, 3)]
     out = tmp_path / "summary.html"
-    r = _cli("batch", "report", *files, "--report-dir", str(tmp_path / "reports"),
-             "--workers", "0", "-o", str(out), cwd=tmp_path)
+    r = run_here("batch", "report", *files, "--report-dir", str(tmp_path / "reports"),
+                 "--workers", "0", "-o", str(out), check=False)
     assert r.returncode == 0, r.stderr
     page = out.read_text()
     for i in (1, 2, 3):
@@ -219,8 +223,8 @@ def test_batch_report_writes_each_report_and_the_html_summary(sessions, tmp_path
 def test_an_output_that_is_an_input_is_refused(tmp_path):
     data = tmp_path / "rec.csv"
     data.write_text("t,ax,ay,az,gx,gy,gz\n")
-    r = _cli("batch", "calibrate", str(tmp_path), "--workers", "0", "-o", str(data),
-             cwd=tmp_path)
+    r = run_here("batch", "calibrate", str(tmp_path), "--workers", "0", "-o", str(data),
+                 check=False)
     assert r.returncode == 2 and "destroy the input" in r.stderr
     assert data.read_text() == "t,ax,ay,az,gx,gy,gz\n"
 
@@ -279,7 +283,8 @@ def test_other_commands_rows_are_their_json(tmp_path, command, scenario, args):
         p = tmp_path / f"{scenario}{seed}.mcap"
         simulate(SimSettings(scenario=scenario, seed=seed, duration_s=20.0)).write(p)
         files.append(p)
-    r = _cli("batch", command, str(tmp_path), *args, "--workers", "0", "--json", cwd=tmp_path)
+    r = run_here("batch", command, str(tmp_path), *args, "--workers", "0", "--json",
+                 check=False)
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["failed"] == 0 and len(doc["results"]) == 3 and len(doc["boards"]) == 3
@@ -290,10 +295,11 @@ def test_other_commands_rows_are_their_json(tmp_path, command, scenario, args):
     assert all(key in doc["values"][str(f)] for f in files)
 
 
-def test_an_empty_input_is_not_the_current_folder(tmp_path):
+def test_an_empty_input_is_not_the_current_folder(tmp_path, monkeypatch):
     """`imucal batch calibrate ""` once scanned the current folder recursively."""
     (tmp_path / "junk.csv").write_text("not,a,recording\n")
-    r = _cli("batch", "calibrate", "", "--workers", "0", cwd=tmp_path)
+    monkeypatch.chdir(tmp_path)
+    r = run_here("batch", "calibrate", "", "--workers", "0", check=False)
     assert r.returncode == 2, r.stdout
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "empty string" in lines[0] and "Traceback" not in r.stderr

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import ROOT, SHARED_DATA, assert_one_line_error, run_cli
+from conftest import ROOT, SHARED_DATA, assert_one_line_error, run_here
 
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
@@ -300,7 +300,7 @@ def test_reproduces_ferraris_reference(tmp_path):
     csv = tmp_path / "ferraris.csv"
     pd.DataFrame({"t": df.n_samples / 102.4, "ax": acc[:, 0], "ay": acc[:, 1], "az": acc[:, 2],
                   "gx": gyr[:, 0], "gy": gyr[:, 1], "gz": gyr[:, 2]}).to_csv(csv, index=False)
-    out = json.loads(run_cli("calibrate", csv, "--method", "six", "--gyro-unit", "dps",
+    out = json.loads(run_here("calibrate", csv, "--method", "six", "--gyro-unit", "dps",
                              "--gravity", "9.81", "--init", "3", "--json").stdout)
     assert np.allclose(out["accel"]["bias"], [0.537, -0.616, 0.399], atol=0.01)
     assert np.allclose(out["accel"]["scale"], [0.9968, 1.0024, 1.0234], atol=0.002)
@@ -320,7 +320,7 @@ def test_i2cdevlib_offsets():
 
 def test_calibrate_cli_contract_and_apply(tmp_path, multi_session):
     cal = tmp_path / "cal.json"
-    proc = run_cli("calibrate", multi_session, "-o", cal, "--json", "--latitude", "50.45")
+    proc = run_here("calibrate", multi_session, "-o", cal, "--json", "--latitude", "50.45")
     printed = json.loads(proc.stdout)
     on_disk = json.loads(cal.read_text())
     assert printed["accel"] == on_disk["accel"] and printed["gyro"] == on_disk["gyro"]
@@ -331,22 +331,22 @@ def test_calibrate_cli_contract_and_apply(tmp_path, multi_session):
         assert k in on_disk["accel"]
     assert np.array(on_disk["gyro"]["matrix"]).shape == (3, 3)
     assert len(on_disk["static_intervals"]["intervals"]) == on_disk["poses"] == 14
-    human = run_cli("calibrate", multi_session).stdout
+    human = run_here("calibrate", multi_session).stdout
     assert "bias, mg" in human and "±" in human and "residual" in human
     raw_csv, cal_csv = tmp_path / "raw.csv", tmp_path / "cal.csv"
-    run_cli("export", multi_session, "-o", raw_csv)
-    run_cli("export", multi_session, "-o", cal_csv, "--calibration", cal)
+    run_here("export", multi_session, "-o", raw_csv)
+    run_here("export", multi_session, "-o", cal_csv, "--calibration", cal)
     raw, fixed = load_imu(raw_csv), load_imu(cal_csv)
     c = np.array(on_disk["accel"]["matrix"])
     assert np.allclose(fixed.accel, (raw.accel - on_disk["accel"]["bias"]) @ c.T, atol=1e-7)
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "something else"}')
-    assert_one_line_error(run_cli("export", multi_session, "-o", raw_csv, "--calibration", bad,
+    assert_one_line_error(run_here("export", multi_session, "-o", raw_csv, "--calibration", bad,
                                   check=False), "not an imucal calibration file")
 
 
 def test_calibrate_cli_refusal_is_one_line(tmp_path, flight_session):
-    assert_one_line_error(run_cli("calibrate", flight_session, check=False), "pose")
+    assert_one_line_error(run_here("calibrate", flight_session, check=False), "pose")
 
 
 def test_simulated_defaults_are_accurate(tmp_path):
@@ -412,7 +412,7 @@ def test_hand_held_counts_csv_gets_a_supported_model(tmp_path):
     """10 hand-held poses do not determine the non-orthogonality between x and y: the automatic
     model is bias + scale, says why and what to add, and its biases are within 3σ of truth."""
     csv, d = _hand_held_csv(tmp_path, seed=3)
-    out = json.loads(run_cli("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
+    out = json.loads(run_here("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
                              "--latitude", "50.45", "--height", "180", "--json").stdout)
     acc = out["accel"]
     assert acc["model"] == 6 and acc["model_name"] == "bias + scale"
@@ -426,7 +426,7 @@ def test_hand_held_counts_csv_gets_a_supported_model(tmp_path):
     assert np.all(np.abs(z) < 3.0), z
     assert out["static_intervals"]["initial_still_s"] == pytest.approx(10.0, abs=0.1)
     # the full model, asked for, is refused with the real cause — never "not still"
-    proc = run_cli("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
+    proc = run_here("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
                    "--model", "9", check=False)
     assert_one_line_error(proc, "9-parameter")
     assert "not still" not in proc.stderr
@@ -445,7 +445,7 @@ def test_auto_model_picks_9_when_the_poses_determine_it(tmp_path):
 
 def test_short_still_start_is_used_and_said(tmp_path):
     csv, _ = _hand_held_csv(tmp_path, seed=4, still_start_s=5.0)
-    out = json.loads(run_cli("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
+    out = json.loads(run_here("calibrate", csv, "--accel-unit", "counts", "--gyro-unit", "counts",
                              "--json").stdout)
     used = out["static_intervals"]["initial_still_s"]
     # the table start, then the first pose held by hand (still, by the variance): < 10 s
@@ -518,13 +518,13 @@ def test_samples_per_pose_longer_than_the_holds_is_named_as_the_cause(annotation
     # detector's grow with its threshold, so beyond the recording leaves none for it
     n = lengths[-2] + 1 if annotations else data.n + 1
     extra = () if annotations else ("--no-annotations",)
-    proc = run_cli("calibrate", SAMPLE_LOGS / "multi_position.mcap", "--samples-per-pose", n,
+    proc = run_here("calibrate", SAMPLE_LOGS / "multi_position.mcap", "--samples-per-pose", n,
                    *extra, check=False)
     short = sum(k < n for k in lengths)
     assert_one_line_error(proc, f"--samples-per-pose {n} left out {short} of the {len(ivs)} "
                           f"still intervals", f"they hold {lengths[0]:,} to {lengths[-1]:,}",
                           f"--samples-per-pose {lengths[0]} or less")
     assert proc.returncode == 2
-    ok = run_cli("calibrate", SAMPLE_LOGS / "multi_position.mcap", "--samples-per-pose",
+    ok = run_here("calibrate", SAMPLE_LOGS / "multi_position.mcap", "--samples-per-pose",
                  lengths[0], *extra, "--json")  # every interval kept
     assert json.loads(ok.stdout)["poses"] == len(ivs)

@@ -4,7 +4,7 @@ recovery, guided poses, and the CLI."""
 
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, run_cli
+from conftest import assert_one_line_error, run_here
 from fakes import FakeArduino, FakeMpuBus
 
 from imucal.device import capture as cap
@@ -402,13 +402,13 @@ def test_guided_multi_position_warns_on_repeats(tmp_path):
 
 def test_capture_cli(tmp_path):
     out = tmp_path / "sim.mcap"
-    proc = run_cli("capture", "--source", "sim", "--speed", "50", "--duration", "4", "-o", out)
+    proc = run_here("capture", "--source", "sim", "--speed", "50", "--duration", "4", "-o", out)
     assert "duration reached" in proc.stdout
     assert read_session(out).samples > 350
-    assert_one_line_error(run_cli("capture", "-o", out, check=False), "already exists")
+    assert_one_line_error(run_here("capture", "-o", out, check=False), "already exists")
     other = tmp_path / "other.mcap"
-    assert_one_line_error(run_cli("capture", "-o", other, check=False), "--port")
-    assert_one_line_error(run_cli("capture", "--port", "/dev/nonexistent-tty", "-o", other,
+    assert_one_line_error(run_here("capture", "-o", other, check=False), "--port")
+    assert_one_line_error(run_here("capture", "--port", "/dev/nonexistent-tty", "-o", other,
                                   check=False), "cannot open")
 
 
@@ -441,7 +441,7 @@ def test_duration_is_the_recording_s_own_time_whatever_the_speed(tmp_path, speed
     """Tester's F10: --duration 5 --speed 100 recorded 980 samples (9.8 s), a different count
     each run: a source's read at high speed returns many seconds of samples at once."""
     out = tmp_path / "d.mcap"
-    proc = run_cli("capture", "--source", "sim", "--scenario", "static", "--rate", "100",
+    proc = run_here("capture", "--source", "sim", "--scenario", "static", "--rate", "100",
                    "--duration", "3", "--speed", speed, "-o", out)
     assert "duration reached" in proc.stdout
     s = read_session(out)

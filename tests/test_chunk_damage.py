@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, assert_one_line_error, run_cli
+from conftest import SHARED_DATA, assert_one_line_error, run_here
 from mcap.reader import make_reader
 
 from imucal.errors import ImucalWarning
@@ -51,12 +51,12 @@ def test_a_damaged_only_chunk_of_samples_is_named_not_an_empty_session(tmp_path)
     bad = tmp_path / "bad.mcap"
     _flip(path, start + length // 2, bad)
     for args in (("export", bad, "-o", tmp_path / "x.csv"), ("fuse", bad), ("drift", bad)):
-        proc = run_cli(*args, check=False)
+        proc = run_here(*args, check=False)
         assert proc.returncode == 2, proc.stderr
         assert_one_line_error(proc)
         assert "holds no samples" not in proc.stderr, proc.stderr
         assert "damaged" in proc.stderr and "no sample could be recovered" in proc.stderr
-    info = json.loads(run_cli("info", bad, "--json").stdout)
+    info = json.loads(run_here("info", bad, "--json").stdout)
     assert info["samples"] == 0 and info["dropped"] == 500 and info["lost_before"] == 500
 
 
@@ -192,20 +192,20 @@ def test_samples_lost_at_either_end_count_as_dropped_also_after_repair(tmp_path,
         s = read_session(bad)
     assert s.samples == 2000 and s.dropped == 1000
     assert (s.lost_before, s.lost_after) == (before, after)
-    info = json.loads(run_cli("info", bad, "--json").stdout)
+    info = json.loads(run_here("info", bad, "--json").stdout)
     assert info["samples"] == 2000 and info["dropped"] == 1000 and info["truncated"]
     fixed = tmp_path / "fixed.mcap"
-    run_cli("repair", bad, "-o", fixed)
-    info = json.loads(run_cli("info", fixed, "--json").stdout)
+    run_here("repair", bad, "-o", fixed)
+    info = json.loads(run_here("info", fixed, "--json").stdout)
     assert info["samples"] == 2000 and info["dropped"] == 1000 and not info["truncated"]
     assert (info["lost_before"], info["lost_after"]) == (before, after)
     assert info["repaired"]["file"] == "bad.mcap" and info["repaired"]["dropped"] == "1000"
     assert "CRC" in info["repaired"]["problem"]
-    assert "repaired" in run_cli("info", fixed).stdout
+    assert "repaired" in run_here("info", fixed).stdout
     # the repaired copy's repair keeps the count (a repair of a repair, complete)
     again = tmp_path / "again.mcap"
-    run_cli("repair", fixed, "-o", again)
-    assert json.loads(run_cli("info", again, "--json").stdout)["dropped"] == 1000
+    run_here("repair", fixed, "-o", again)
+    assert json.loads(run_here("info", again, "--json").stdout)["dropped"] == 1000
 
 
 def test_an_undamaged_file_whose_sequence_starts_late_drops_nothing(tmp_path):
@@ -248,7 +248,7 @@ def test_the_damage_warning_says_what_each_channel_lost(tmp_path, topic, words):
     with pytest.warns(ImucalWarning, match=f"; lost {n:,} {words}\\. "):
         s = read_session(bad)  # the summary's count minus those read
     assert s.lost_messages == {topic: n}
-    proc = run_cli("info", bad, "--json")
+    proc = run_here("info", bad, "--json")
     assert json.loads(proc.stdout)["lost_messages"] == {topic: n}
     assert f"lost {n:,} {words}" in proc.stderr
     # without a summary: the gap in the channel's sequence numbers says the same
@@ -269,17 +269,17 @@ def test_a_repaired_copy_records_what_each_channel_lost(tmp_path):
     bad = tmp_path / "bad.mcap"
     _flip(path, start + length // 2, bad)
     fixed = tmp_path / "fixed.mcap"
-    proc = run_cli("repair", bad, "-o", fixed)
+    proc = run_here("repair", bad, "-o", fixed)
     assert f"lost {n:,} ground-truth messages" in proc.stdout
-    info = json.loads(run_cli("info", fixed, "--json").stdout)
+    info = json.loads(run_here("info", fixed, "--json").stdout)
     assert not info["truncated"] and info["lost_messages"] == {"/imucal/truth": n}
     assert json.loads(info["repaired"]["lost_messages"]) == {"/imucal/truth": n}
-    assert f"{n:,} ground-truth messages" in run_cli("info", fixed).stdout
-    fuse = json.loads(run_cli("fuse", fixed, "--json").stdout)
+    assert f"{n:,} ground-truth messages" in run_here("info", fixed).stdout
+    fuse = json.loads(run_here("fuse", fixed, "--json").stdout)
     assert any("ground truth covers" in w for w in fuse["warnings"]), fuse["warnings"]
     again = tmp_path / "again.mcap"  # a repair of the complete copy keeps the record
-    run_cli("repair", fixed, "-o", again)
-    assert json.loads(run_cli("info", again, "--json").stdout)["lost_messages"] == {
+    run_here("repair", fixed, "-o", again)
+    assert json.loads(run_here("info", again, "--json").stdout)["lost_messages"] == {
         "/imucal/truth": n}
 
 
@@ -293,7 +293,7 @@ def test_repair_refuses_when_no_sample_survives_and_what_it_does_not_take(tmp_pa
     bad = tmp_path / "bad.mcap"
     _flip(path, start + length // 2, bad)
     out = tmp_path / "out.mcap"
-    proc = run_cli("repair", bad, "-o", out, check=False)
+    proc = run_here("repair", bad, "-o", out, check=False)
     assert_one_line_error(proc, "no sample could be recovered", "nothing to repair",
                           "nothing was written")
     assert proc.returncode == 2 and not out.exists()
@@ -305,7 +305,7 @@ def test_repair_refuses_when_no_sample_survives_and_what_it_does_not_take(tmp_pa
                                                        "imucal import")),
                            (flight_logs / "sample_log_small.ulg", ("PX4 ULog", "imucal import")),
                            (SAMPLES / "README.md", ("not an MCAP session",))):
-        proc = run_cli("repair", given, "-o", out, check=False)
+        proc = run_here("repair", given, "-o", out, check=False)
         assert_one_line_error(proc, *needles)
         assert "contract .csv" not in proc.stderr and not out.exists()
 
@@ -366,7 +366,7 @@ def test_a_damaged_lz4_frame_header_is_named_and_every_record_recovered(
         in message, message
     assert "skipped" not in message
     fixed = tmp_path / "fixed.mcap"
-    run_cli("repair", bad, "-o", fixed)
+    run_here("repair", bad, "-o", fixed)
     assert _mcap_reads_every_message(fixed)
     again = read_session(fixed)
     assert not again.truncated and np.array_equal(again.raw, raw)

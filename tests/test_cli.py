@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ROOT, assert_one_line_error, run_cli
+from conftest import ROOT, assert_one_line_error, run_cli, run_here
 
 from imucal import __version__
 from imucal.io.load import load_imu
@@ -13,39 +13,40 @@ CONTRACT_INFO_KEYS = {"samples", "duration_s", "rate_hz", "dropped", "source"}
 
 
 def test_version_and_help():
+    # `python -m imucal` itself, in a fresh process as a user starts it; the rest in-process
     assert run_cli("--version").stdout.strip() == f"imucal {__version__}"
-    top = run_cli("--help").stdout
+    top = run_here("--help").stdout
     for cmd in ("simulate", "info", "export", "repair"):
         assert cmd in top
-        sub = run_cli(cmd, "--help").stdout
+        sub = run_here(cmd, "--help").stdout
         assert "Usage" in sub and len(sub) > 300
 
 
 def test_simulate_info_export(tmp_path):
     out = tmp_path / "six.mcap"
-    proc = run_cli("simulate", "six-position", "-o", out, "--seed", "2", "--samples-per-pose", "200")
+    proc = run_here("simulate", "six-position", "-o", out, "--seed", "2", "--samples-per-pose", "200")
     assert "6 pose annotation(s)" in proc.stdout
-    info = json.loads(run_cli("info", out, "--json").stdout)
+    info = json.loads(run_here("info", out, "--json").stdout)
     assert CONTRACT_INFO_KEYS <= info.keys()
     assert info["source"] == "sim" and info["has_truth"] and info["poses"] == 6
     assert info["dropped"] == 0 and not info["truncated"]
     assert abs(info["rate_hz"] - 100) < 1.5 and info["config"]["dlpf_cfg"] == 3
     assert info["samples"] > 6 * 200
-    human = run_cli("info", out).stdout
+    human = run_here("info", out).stdout
     assert "six.mcap" in human and "ground truth" in human
     csv, ref = tmp_path / "six.csv", tmp_path / "ref.csv"
-    run_cli("export", out, "-o", csv, "--reference", ref)
+    run_here("export", out, "-o", csv, "--reference", ref)
     assert csv.read_text().splitlines()[0] == "t,ax,ay,az,gx,gy,gz,temp"
     assert ref.read_text().splitlines()[0] == "t,qw,qx,qy,qz"
     d = load_imu(csv)
     assert d.n == info["samples"]
     assert np.linalg.norm(d.accel[:50].mean(axis=0)) == pytest.approx(9.81, rel=0.1)
-    info_csv = json.loads(run_cli("info", csv, "--json").stdout)
+    info_csv = json.loads(run_here("info", csv, "--json").stdout)
     assert info_csv["samples"] == info["samples"] and info_csv["source"] == "csv"
 
 
 def test_info_reports_gaps(gappy_session):
-    info = json.loads(run_cli("info", gappy_session, "--json").stdout)
+    info = json.loads(run_here("info", gappy_session, "--json").stdout)
     assert info["dropped"] > 0 and info["gap_count"] == len(info["gaps"]) >= 1
 
 
@@ -53,16 +54,16 @@ def test_truncated_file_info_and_repair(tmp_path, flight_session):
     cut = tmp_path / "cut.mcap"
     data = flight_session.read_bytes()
     cut.write_bytes(data[: len(data) * 2 // 3])
-    proc = run_cli("info", cut, "--json")
+    proc = run_here("info", cut, "--json")
     info = json.loads(proc.stdout)  # stdout stays pure JSON; the warning goes to stderr
     assert info["truncated"] and 0 < info["recovered_bytes"] < info["file_bytes"]
     assert "cut short" in proc.stderr and "imucal repair" in proc.stderr  # as every command words it
     fixed = tmp_path / "fixed.mcap"
-    proc = run_cli("repair", cut, "-o", fixed)
+    proc = run_here("repair", cut, "-o", fixed)
     assert "Recovered" in proc.stdout
-    info2 = json.loads(run_cli("info", fixed, "--json").stdout)
+    info2 = json.loads(run_here("info", fixed, "--json").stdout)
     assert not info2["truncated"] and info2["samples"] == info["samples"]
-    assert_one_line_error(run_cli("repair", cut, "-o", cut, check=False), "input")
+    assert_one_line_error(run_here("repair", cut, "-o", cut, check=False), "input")
 
 
 @pytest.mark.parametrize(
@@ -79,26 +80,26 @@ def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path, content, name, need
     p = tmp_path / name
     p.write_bytes(content)
     for cmd in (["info", p], ["info", p, "--json"], ["export", p, "-o", tmp_path / "o.csv"]):
-        proc = run_cli(*cmd, check=False)
+        proc = run_here(*cmd, check=False)
         assert_one_line_error(proc, needle)
         assert proc.stdout == ""
 
 
 def test_usage_errors(tmp_path):
-    assert_one_line_error(run_cli("info", tmp_path / "missing.mcap", check=False), "no such file")
+    assert_one_line_error(run_here("info", tmp_path / "missing.mcap", check=False), "no such file")
     # the scenario is a choice Typer knows: the error names the bad value and the choices
-    assert_one_line_error(run_cli("simulate", "orbit", "-o", tmp_path / "x.mcap", check=False),
+    assert_one_line_error(run_here("simulate", "orbit", "-o", tmp_path / "x.mcap", check=False),
                           "'orbit' is not one of", "multi-position")
-    assert_one_line_error(run_cli("simulate", "static", "-o", tmp_path / "x.mcap", "--rate", "5000",
+    assert_one_line_error(run_here("simulate", "static", "-o", tmp_path / "x.mcap", "--rate", "5000",
                                   check=False), "rate")
-    proc = run_cli("export", tmp_path / "missing.mcap", check=False)  # no -o: Click's usage error
+    proc = run_here("export", tmp_path / "missing.mcap", check=False)  # no -o: Click's usage error
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
 
 
 def test_export_reference_needs_truth(tmp_path):
     p = tmp_path / "a.csv"
     p.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.01,0,0,9.8,0,0,0\n")
-    assert_one_line_error(run_cli("export", p, "-o", tmp_path / "b.csv", "--reference",
+    assert_one_line_error(run_here("export", p, "-o", tmp_path / "b.csv", "--reference",
                                   tmp_path / "r.csv", check=False), "no ground truth")
 
 
@@ -107,9 +108,9 @@ def test_csv_unit_options_through_cli(tmp_path):
     p.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,4096,131,0,0\n0.01,0,0,4096,131,0,0\n")
     out = tmp_path / "si.csv"
     # default units: values taken as SI, and 4096 m/s² is no MPU-6050's reading (issue 18)
-    assert_one_line_error(run_cli("export", p, "-o", out, check=False), "--accel-unit")
+    assert_one_line_error(run_here("export", p, "-o", out, check=False), "--accel-unit")
     assert not out.exists()
-    run_cli("export", p, "-o", out, "--accel-unit", "counts", "--accel-range", "8",
+    run_here("export", p, "-o", out, "--accel-unit", "counts", "--accel-range", "8",
             "--gyro-unit", "counts", "--gyro-range", "250")
     d = load_imu(out)
     assert d.accel[0, 2] == pytest.approx(9.80665, rel=1e-8)  # 9 digits in the CSV
@@ -122,12 +123,12 @@ def test_help_reads_as_a_person_sees_it():
     the source's line breaks inside a paragraph (which cut sentences in the middle)."""
     from imucal.cli import app
 
-    top = run_cli("--help").stdout
+    top = run_here("--help").stdout
     assert "<bool>" not in top and "--version" in top
-    cal = run_cli("calibrate", "--help").stdout
+    cal = run_here("calibrate", "--help").stdout
     assert "<bool>" not in cal and "--json" in cal and "--no-annotations" in cal
     assert "<auto|six|multi|" in cal and "<mps2|g|counts>" in cal
-    fuse = run_cli("fuse", "--help").stdout
+    fuse = run_here("fuse", "--help").stdout
     assert "<gyro|accel|" in fuse  # the method choices (folded at the terminal's width)
     for info in app.registered_commands:
         for paragraph in (info.help or "").split("\n\n"):
@@ -139,10 +140,10 @@ def test_info_on_a_session_with_no_samples_agrees_with_json(tmp_path):
     not an internal error in one and exit 0 in the other."""
     cut = tmp_path / "x.mcap"
     cut.write_bytes((ROOT / "sample_logs" / "flight.mcap").read_bytes()[:5000])
-    proc = run_cli("info", cut, check=False)
+    proc = run_here("info", cut, check=False)
     assert proc.returncode == 0 and "internal error" not in proc.stderr, proc.stderr
     assert "0 samples in 0 gap(s)" in proc.stdout
-    info = json.loads(run_cli("info", cut, "--json").stdout)
+    info = json.loads(run_here("info", cut, "--json").stdout)
     assert info["samples"] == 0 and info["gap_count"] == 0 and info["truncated"]
 
 
@@ -154,13 +155,13 @@ def test_info_on_a_session_with_no_samples_agrees_with_json(tmp_path):
     (["--gain", "0.9", "--time-constant", "0.4"], "give --gain or --time-constant, not both"),
 ])
 def test_fuse_refuses_hostile_time_constants_and_both_gain_forms(args, needle):
-    proc = run_cli("fuse", ROOT / "sample_logs" / "flight.mcap", *args, check=False)
+    proc = run_here("fuse", ROOT / "sample_logs" / "flight.mcap", *args, check=False)
     assert_one_line_error(proc, needle)
     assert proc.returncode == 2 and "internal error" not in proc.stderr
 
 
 def test_fuse_time_constant_alone_sets_the_gain():
-    out = json.loads(run_cli("fuse", ROOT / "sample_logs" / "flight.mcap", "--time-constant",
+    out = json.loads(run_here("fuse", ROOT / "sample_logs" / "flight.mcap", "--time-constant",
                              "0.4", "--json").stdout)
     rate = out["rate_hz"]
     assert out["parameters"]["effective_gain"] == pytest.approx(0.4 / (0.4 + 1 / rate))
@@ -168,12 +169,12 @@ def test_fuse_time_constant_alone_sets_the_gain():
 
 def test_preflight_refuses_bad_latitude_and_model(tmp_path):
     ground = tmp_path / "ground.mcap"
-    run_cli("simulate", "preflight", "-o", ground, "--duration", "30")
+    run_here("simulate", "preflight", "-o", ground, "--duration", "30")
     out = tmp_path / "pf.json"
     for args, needle in ((["--latitude", "nan"], "--latitude nan: give a finite number"),
                          (["--latitude", "100"], "--latitude must be between -90 and 90"),
                          (["--model", "9"], "--model 9 is for --method multi")):
-        proc = run_cli("calibrate", ground, "--method", "preflight", *args, "-o", out,
+        proc = run_here("calibrate", ground, "--method", "preflight", *args, "-o", out,
                        check=False)
         assert_one_line_error(proc, needle)
         assert proc.returncode == 2 and not out.exists()
@@ -191,7 +192,7 @@ def test_calibration_writer_refuses_non_finite(tmp_path):
 
 @pytest.mark.parametrize("model", ["3", "9"])
 def test_six_method_refuses_another_model(model):
-    proc = run_cli("calibrate", ROOT / "sample_logs" / "six_position.mcap", "--method", "six",
+    proc = run_here("calibrate", ROOT / "sample_logs" / "six_position.mcap", "--method", "six",
                    "--model", model, check=False)
     assert_one_line_error(proc, f"--model {model} is for --method multi")
 
@@ -200,8 +201,8 @@ def test_model_6_on_exactly_six_axis_poses_uses_the_closed_form():
     """Six axis up/down poses determine bias + scale exactly: --model 6 gives the same
     accelerometer bias and scale as --model auto (the six-position closed form)."""
     six = ROOT / "sample_logs" / "six_position.mcap"
-    auto = json.loads(run_cli("calibrate", six, "--json").stdout)
-    m6 = json.loads(run_cli("calibrate", six, "--model", "6", "--json").stdout)
+    auto = json.loads(run_here("calibrate", six, "--json").stdout)
+    m6 = json.loads(run_here("calibrate", six, "--model", "6", "--json").stdout)
     assert np.allclose(m6["accel"]["bias"], auto["accel"]["bias"])
     assert np.allclose(m6["accel"]["scale"], auto["accel"]["scale"])
 
@@ -209,7 +210,7 @@ def test_model_6_on_exactly_six_axis_poses_uses_the_closed_form():
 @pytest.fixture(scope="module")
 def warm_session(tmp_path_factory):
     path = tmp_path_factory.mktemp("warm") / "warm.mcap"
-    run_cli("simulate", "warm-up", "--seed", "1", "--duration", "600", "-o", path)
+    run_here("simulate", "warm-up", "--seed", "1", "--duration", "600", "-o", path)
     return path
 
 
@@ -225,7 +226,7 @@ def warm_session(tmp_path_factory):
 def test_tempcal_refuses_hostile_options(tmp_path, warm_session, args, needle):
     args = [str(tmp_path / a) if a == "p.params" else a for a in args]
     out = tmp_path / "t.json"
-    proc = run_cli("tempcal", warm_session, *args, "-o", out, check=False)
+    proc = run_here("tempcal", warm_session, *args, "-o", out, check=False)
     assert_one_line_error(proc, needle)
     assert proc.returncode == 2 and not out.exists() and not (tmp_path / "p.params").exists()
 
@@ -234,7 +235,7 @@ def test_tempcal_writes_a_high_px4_device_id_as_its_int32_pattern(tmp_path, warm
     """PX4 device IDs are uint32 held in int32 parameters: 3000000000 is stored as the same
     32 bits, 3000000000 − 2**32."""
     params = tmp_path / "p.params"
-    run_cli("tempcal", warm_session, "--px4-accel-id", "3000000000", "--px4-gyro-id", "5",
+    run_here("tempcal", warm_session, "--px4-accel-id", "3000000000", "--px4-gyro-id", "5",
             "--px4", params)
     ids = {f[2]: int(f[3]) for f in (ln.split("\t") for ln in params.read_text().splitlines())
            if len(f) > 3 and f[2].endswith("_ID")}
@@ -245,19 +246,19 @@ def test_tempcal_tclr_refuses_a_non_dataflash_file_in_one_line():
     ulg = ROOT.parent / "shared" / "data" / "flight_logs" / "sample_log_small.ulg"
     if not ulg.exists():
         pytest.skip("shared flight logs not present")
-    proc = run_cli("tempcal", ulg, "--tclr", check=False)
+    proc = run_here("tempcal", ulg, "--tclr", check=False)
     assert_one_line_error(proc, "not an ArduPilot DataFlash log")
 
 
 def test_drift_bounds_the_window_in_its_settings():
-    proc = run_cli("drift", ROOT / "sample_logs" / "static.mcap", "--window", "1000000000",
+    proc = run_here("drift", ROOT / "sample_logs" / "static.mcap", "--window", "1000000000",
                    check=False)
     assert_one_line_error(proc, "--window must be within 2..1,000,000 samples")
     assert "record at least" not in proc.stderr
 
 
 def test_multi_model_6_on_the_six_axis_poses_gives_advice_the_file_does_not_already_meet():
-    proc = run_cli("calibrate", ROOT / "sample_logs" / "six_position.mcap", "--method", "multi",
+    proc = run_here("calibrate", ROOT / "sample_logs" / "six_position.mcap", "--method", "multi",
                    "--model", "6", check=False)
     assert_one_line_error(proc, "exactly the six axis up/down poses", "--method six")
     assert "each axis once pointing up and once down" not in proc.stderr
@@ -278,7 +279,7 @@ def test_a_command_loads_only_its_own_module():
     assert modules_for(["info", "x.mcap", "--json"]) == ("info",)
     assert modules_for(["sweep", "--help"]) == ("fuse",)
     assert len(modules_for(["--help"])) == len(modules_for(["nosuch"])) == len(set(COMMANDS.values()))
-    top = run_cli("--help").stdout
+    top = run_here("--help").stdout
     assert all(name in top for name in COMMANDS)
     code = ("import sys; sys.argv = ['imucal', 'info', sys.argv[1], '--json']\n"
             "from imucal.cli import main\n"

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import ROOT, SHARED_DATA, run_cli
+from conftest import ROOT, SHARED_DATA, run_here
 
 from imucal.errors import ImucalWarning
 from imucal.io.load import config_doubt, dead_sensor_doubt
@@ -29,10 +29,10 @@ def _with_range(tmp_path, name: str, new: bytes):
 
 def test_a_wrong_accel_range_in_the_configuration_is_warned(tmp_path):
     bad = _with_range(tmp_path, "flight.mcap", b"2")  # written at ±8 g
-    proc = run_cli("export", bad, "-o", tmp_path / "x.csv")
+    proc = run_here("export", bad, "-o", tmp_path / "x.csv")
     assert "accel_range_g" in proc.stderr and "±2 g" in proc.stderr, proc.stderr
     assert "at ±8 g it would read" in proc.stderr
-    drift = run_cli("drift", bad, "--json")
+    drift = run_here("drift", bad, "--json")
     assert "configuration may be wrong" in drift.stderr
 
 
@@ -60,7 +60,7 @@ LOGS = SHARED_DATA / "flight_logs"
                                  "sample_logging_tagged_and_default_params.ulg", "test.BIN"])
 def test_no_doubt_about_imported_flight_logs(tmp_path, log):
     out = tmp_path / "imported.mcap"
-    run_cli("import", LOGS / log, "-o", out)
+    run_here("import", LOGS / log, "-o", out)
     session = read_session(out)
     assert config_doubt(session) is None and dead_sensor_doubt(session) is None
 
@@ -81,12 +81,12 @@ def test_a_damaged_dlpf_setting_is_warned_and_taken_as_unknown(tmp_path):
     bad = _with_dlpf(tmp_path, b"9")
     with pytest.warns(ImucalWarning, match="dlpf_cfg = '9'"):
         assert read_session(bad).config.dlpf_cfg == -1
-    info = run_cli("info", bad)
+    info = run_here("info", bad)
     assert "dlpf_cfg = '9'" in info.stderr and "DLPF_CFG unknown" in info.stdout
     kalibr = tmp_path / "imu.yaml"
-    drift = run_cli("drift", bad, "--json", "--kalibr", kalibr)
+    drift = run_here("drift", bad, "--json", "--kalibr", kalibr)
     out = json.loads(drift.stdout)
     assert out["dlpf_cfg"] is None and any("dlpf_cfg = '9'" in w for w in out["warnings"])
     assert "DLPF_CFG" not in kalibr.read_text()
     ok = _with_dlpf(tmp_path, b"6")  # every setting of the chip reads without a word
-    assert "dlpf_cfg" not in run_cli("info", ok).stderr
+    assert "dlpf_cfg" not in run_here("info", ok).stderr

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import SHARED_DATA, run_cli
+from conftest import SHARED_DATA, run_here
 
 LOGS = SHARED_DATA / "flight_logs"
 TAGGED = LOGS / "sample_logging_tagged_and_default_params.ulg"
@@ -17,34 +17,34 @@ needs_logs = pytest.mark.skipif(not LOGS.exists(), reason="shared flight logs no
 
 @needs_logs
 def test_info_says_when_its_gap_list_stops_short():
-    info = json.loads(run_cli("info", TAGGED, "--json").stdout)
+    info = json.loads(run_here("info", TAGGED, "--json").stdout)
     assert info["gap_count"] > 100 and len(info["gaps"]) == 100 and info["gaps_truncated"]
-    info = json.loads(run_cli("info", SMALL, "--json").stdout)
+    info = json.loads(run_here("info", SMALL, "--json").stdout)
     assert info["gaps_truncated"] is False and len(info["gaps"]) == info["gap_count"]
 
 
 @needs_logs
 def test_drift_names_the_window_that_fits():
-    proc = run_cli("drift", TAGGED, check=False)
+    proc = run_here("drift", TAGGED, check=False)
     assert proc.returncode == 2
     line = proc.stderr.strip().splitlines()[-1]
     assert "the longest holds" in line and "give --window" in line
     fits = line.split("give --window ")[1].split()[0].replace(",", "")
-    assert run_cli("drift", TAGGED, "--window", fits, "--json").returncode == 0
-    assert run_cli("drift", TAGGED, "--window", str(int(fits) + 1), check=False).returncode == 2
+    assert run_here("drift", TAGGED, "--window", fits, "--json").returncode == 0
+    assert run_here("drift", TAGGED, "--window", str(int(fits) + 1), check=False).returncode == 2
 
 
 def test_calibrate_help_says_what_calibration_is_for():
-    out = " ".join(run_cli("calibrate", "--help").stdout.split())
+    out = " ".join(run_here("calibrate", "--help").stdout.split())
     assert "--method preflight: the calibration whose gyro bias" in out.replace("│ ", "")
 
 
 @needs_logs
 def test_fuse_warns_of_a_source_slower_than_the_chip_runs():
-    out = json.loads(run_cli("fuse", SMALL, "--topic", "sensor_accel", "--imu", "1",
+    out = json.loads(run_here("fuse", SMALL, "--topic", "sensor_accel", "--imu", "1",
                              "--json").stdout)
     assert out["rate_hz"] < 3.9 and any("below the slowest" in w for w in out["warnings"])
-    out = json.loads(run_cli("fuse", SMALL, "--json").stdout)
+    out = json.loads(run_here("fuse", SMALL, "--json").stdout)
     assert not any("below the slowest" in w for w in out["warnings"])
 
 

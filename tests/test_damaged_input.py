@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import ROOT, assert_one_line_error, run_cli
+from conftest import ROOT, assert_one_line_error, run_here
 
 SAMPLES = ROOT / "sample_logs"
 
@@ -31,7 +31,7 @@ def _damage_lines(stderr: str) -> list[str]:
 
 def test_truncated_session_warned_by_calibrate(tmp_path):
     path = _truncated(tmp_path)
-    proc = run_cli("calibrate", path, "--json")
+    proc = run_here("calibrate", path, "--json")
     lines = _damage_lines(proc.stderr)
     assert len(lines) == 1 and "cut short" in lines[0] and "recovered" in lines[0], proc.stderr
     warnings = json.loads(proc.stdout)["warnings"]
@@ -42,11 +42,11 @@ def test_crc_damaged_session_warned_by_every_analysis_command(tmp_path):
     path = _crc_damaged(tmp_path)
     for args in (("fuse", path, "--json"), ("export", path, "-o", tmp_path / "x.csv"),
                  ("drift", path, "--json"), ("report", path, "-o", tmp_path / "r.html")):
-        proc = run_cli(*args)
+        proc = run_here(*args)
         lines = _damage_lines(proc.stderr)
         assert len(lines) == 1, (args, proc.stderr)
         assert "damaged" in lines[0] and "recovered" in lines[0], lines[0]
-    drift = run_cli("drift", path, "--json")
+    drift = run_here("drift", path, "--json")
     assert any("damaged" in w for w in json.loads(drift.stdout)["warnings"])
 
 
@@ -56,20 +56,20 @@ FLIGHT = ROOT.parent / "shared" / "data" / "flight_logs"
 def test_import_refuses_an_existing_session_unless_force(tmp_path):
     out = tmp_path / "small.mcap"
     out.write_bytes(b"keep me")
-    assert_one_line_error(run_cli("import", FLIGHT / "test.BIN", "-o", out, check=False),
+    assert_one_line_error(run_here("import", FLIGHT / "test.BIN", "-o", out, check=False),
                           "already exists", "--force")
     assert out.read_bytes() == b"keep me"
-    run_cli("import", FLIGHT / "test.BIN", "-o", out, "--force")
+    run_here("import", FLIGHT / "test.BIN", "-o", out, "--force")
     assert out.read_bytes()[:8] != b"keep me" and out.stat().st_size > 1000
 
 
 def test_output_path_and_option_errors_come_before_load_warnings(tmp_path):
     # test.BIN ends in a cut-short AHR2 record: loading it warns; the error must be alone
-    proc = run_cli("import", FLIGHT / "test.BIN", "-o", tmp_path / "nodir" / "x.mcap",
+    proc = run_here("import", FLIGHT / "test.BIN", "-o", tmp_path / "nodir" / "x.mcap",
                    check=False)
     assert_one_line_error(proc, "nodir", "does not exist", "create it")
     assert proc.returncode == 2
-    proc = run_cli("export", FLIGHT / "sample_log_small.ulg", "--frame", "bogus", "-o",
+    proc = run_here("export", FLIGHT / "sample_log_small.ulg", "--frame", "bogus", "-o",
                    tmp_path / "x.csv", check=False)
     assert_one_line_error(proc, "--frame", "sensor or log")
     assert proc.returncode == 2 and not (tmp_path / "x.csv").exists()
@@ -82,7 +82,7 @@ def test_missing_output_folder_is_refused_before_the_input_is_read(tmp_path, arg
     # test.BIN warns when it is read (a cut-short record): the folder error must be the only line
     command, option, name = args
     out = tmp_path / "nodir" / name
-    proc = run_cli(command, FLIGHT / "test.BIN", option, out, check=False)
+    proc = run_here(command, FLIGHT / "test.BIN", option, out, check=False)
     assert_one_line_error(proc, f"{option} {out}", "does not exist", "create it")
     assert proc.returncode == 2 and not out.parent.exists()
 
@@ -90,13 +90,13 @@ def test_missing_output_folder_is_refused_before_the_input_is_read(tmp_path, arg
 def test_fuse_and_sweep_json_carry_the_input_warnings(tmp_path):
     path = _crc_damaged(tmp_path)
     for args in (("fuse", path, "--json"), ("sweep", path, "--json")):
-        warnings = json.loads(run_cli(*args).stdout)["warnings"]
+        warnings = json.loads(run_here(*args).stdout)["warnings"]
         assert "damaged" in warnings[0] and "imucal repair" in warnings[0], warnings  # first
         assert "lost 2,048 ground-truth messages" in warnings[0]  # the chunk held truth
         # which the session's own truth then says (load_reference's coverage warning)
         assert any("ground truth covers 65.9 %" in w for w in warnings[1:]), warnings
     # a flight log's damage too: what stderr said, --json says
-    proc = run_cli("fuse", FLIGHT / "test.BIN", "--json")
+    proc = run_here("fuse", FLIGHT / "test.BIN", "--json")
     warnings = json.loads(proc.stdout)["warnings"]
     assert warnings[0].startswith("test.BIN: ") and all(w in proc.stderr for w in warnings)
 
@@ -115,7 +115,7 @@ def test_no_analysis_output_replaces_a_recording(tmp_path, args):
         target.write_bytes(recording.read_bytes())
         before = target.read_bytes()
         extra = ("-o", tmp_path / "r.html") if command == "report" else ()
-        proc = run_cli(command, source, option, target, *extra, check=False)
+        proc = run_here(command, source, option, target, *extra, check=False)
         assert_one_line_error(proc, f"{option} {target}", "a recording", "another output name")
         assert proc.returncode == 2 and target.read_bytes() == before
 
@@ -127,13 +127,13 @@ def test_session_writers_refuse_an_existing_file_unless_force(tmp_path):
     cut = _truncated(tmp_path)
     for args in (("repair", cut, "-o", kept),
                  ("simulate", "static", "--duration", "2", "-o", kept)):
-        proc = run_cli(*args, check=False)
+        proc = run_here(*args, check=False)
         assert_one_line_error(proc, "already exists", "--force")
         assert proc.returncode == 2 and kept.read_bytes() == before
-    run_cli("repair", cut, "-o", kept, "--force")
+    run_here("repair", cut, "-o", kept, "--force")
     assert kept.read_bytes() != before and kept.read_bytes()[:8] == before[:8]
     replaced = kept.read_bytes()
-    run_cli("simulate", "static", "--duration", "2", "-o", kept, "--force")
+    run_here("simulate", "static", "--duration", "2", "-o", kept, "--force")
     assert kept.read_bytes() not in (before, replaced)
 
 
@@ -168,7 +168,7 @@ def test_csv_short_row_is_named_not_a_time_error(tmp_path):
     path = _csv(tmp_path, "short.csv", "t,ax,ay,az,gx,gy,gz", rows)
     with pytest.raises(ImucalError, match=r"line 802 has 3 field\(s\), expected 7"):
         read_imu_csv(path)
-    proc = run_cli("drift", path, check=False)
+    proc = run_here("drift", path, check=False)
     assert_one_line_error(proc, "line 802 has 3 field(s), expected 7")
     # an empty value (all fields there) is still reported as the empty column it is
     rows = _rows(1000)
@@ -180,41 +180,41 @@ def test_csv_short_row_is_named_not_a_time_error(tmp_path):
 def test_csv_long_row_and_semicolons_are_named(tmp_path):
     rows = _rows(400)
     rows[300] += ",7"  # line 302
-    proc = run_cli("info", _csv(tmp_path, "long.csv", "t,ax,ay,az,gx,gy,gz", rows), check=False)
+    proc = run_here("info", _csv(tmp_path, "long.csv", "t,ax,ay,az,gx,gy,gz", rows), check=False)
     assert_one_line_error(proc, "long.csv: line 302 has 8 fields, expected 7", "fix or remove")
     semi = [r.replace(",", ";") for r in _rows(100)]
-    proc = run_cli("info", _csv(tmp_path, "semi.csv", "t;ax;ay;az;gx;gy;gz", semi), check=False)
+    proc = run_here("info", _csv(tmp_path, "semi.csv", "t;ax;ay;az;gx;gy;gz", semi), check=False)
     assert_one_line_error(proc, "semi.csv", "semicolons", "comma-separated")
 
 
 def test_sweep_names_its_grid_option_and_the_log_reference(tmp_path):
-    proc = run_cli("sweep", SAMPLES / "flight.mcap", "--method", "quaternion", "--taus", "0",
+    proc = run_here("sweep", SAMPLES / "flight.mcap", "--method", "quaternion", "--taus", "0",
                    check=False)
     assert_one_line_error(proc, "--taus must be a finite time", "got 0")
-    proc = run_cli("sweep", FLIGHT / "sample_log_small.ulg", check=False)  # it warns first
+    proc = run_here("sweep", FLIGHT / "sample_log_small.ulg", check=False)  # it warns first
     last = proc.stderr.strip().splitlines()[-1]
     assert proc.returncode == 2 and "reference-free score" in last and "--reference log" in last
 
 
 def test_refine_with_one_value_and_impossible_warm_up_temperatures_are_refused(tmp_path):
-    proc = run_cli("sweep", SAMPLES / "flight.mcap", "--gains", "0.9", "--refine", check=False)
+    proc = run_here("sweep", SAMPLES / "flight.mcap", "--gains", "0.9", "--refine", check=False)
     assert_one_line_error(proc, "--refine needs at least two values")
-    proc = run_cli("simulate", "warm-up", "--temp-from", "-100", "-o", tmp_path / "w.mcap",
+    proc = run_here("simulate", "warm-up", "--temp-from", "-100", "-o", tmp_path / "w.mcap",
                    check=False)
     assert_one_line_error(proc, "-100 °C", "-40 … 85 °C", "--temp-from")
     assert not (tmp_path / "w.mcap").exists()
 
 
 def test_calibrate_refuses_a_height_off_the_ground():
-    proc = run_cli("calibrate", SAMPLES / "multi_position.mcap", "--latitude", "50",
+    proc = run_here("calibrate", SAMPLES / "multi_position.mcap", "--latitude", "50",
                    "--height", "1e7", check=False)
     assert_one_line_error(proc, "--height 1e+07 m", "metres")
 
 
 def test_simulate_reports_the_recording_span_and_the_dropped_samples(tmp_path):
-    proc = run_cli("simulate", "static", "--duration", "5", "--gaps", "40", "-o",
+    proc = run_here("simulate", "static", "--duration", "5", "--gaps", "40", "-o",
                    tmp_path / "g.mcap")
-    info = json.loads(run_cli("info", tmp_path / "g.mcap", "--json").stdout)
+    info = json.loads(run_here("info", tmp_path / "g.mcap", "--json").stdout)
     assert f"{info['samples']} samples ({info['dropped']} dropped), 5.0 s" in proc.stdout
     assert info["dropped"] > 0 and info["duration_s"] == pytest.approx(5.0, abs=0.05)
 
@@ -234,20 +234,20 @@ def test_csv_duplicate_column_in_any_case_is_refused(tmp_path):
 def test_dataflash_cut_inside_a_record_is_truncated(tmp_path):
     cut = tmp_path / "cut.BIN"
     cut.write_bytes((FLIGHT / "test.BIN").read_bytes()[:19660])  # 1 byte of the next record
-    info = json.loads(run_cli("info", cut, "--json").stdout)
+    info = json.loads(run_here("info", cut, "--json").stdout)
     assert info["truncated"] is True and "cut short" in info["truncation"]
-    proc = run_cli("export", cut, "-o", tmp_path / "c.csv")
+    proc = run_here("export", cut, "-o", tmp_path / "c.csv")
     assert "cut short" in proc.stderr
     whole = tmp_path / "whole.BIN"  # cut at a record boundary: nothing is cut short
     whole.write_bytes((FLIGHT / "test.BIN").read_bytes()[:19659])
-    info = json.loads(run_cli("info", whole, "--json").stdout)
+    info = json.loads(run_here("info", whole, "--json").stdout)
     assert info["truncated"] is False, info["truncation"]
 
 
 def test_empty_dataflash_says_empty(tmp_path):
     empty = tmp_path / "empty.BIN"
     empty.write_bytes(b"")
-    proc = run_cli("info", empty, check=False)
+    proc = run_here("info", empty, check=False)
     assert_one_line_error(proc, "the file is empty", "copy the .bin")
     assert "mmap" not in proc.stderr and proc.returncode == 2
 
@@ -256,16 +256,16 @@ def test_demo_refuses_paths_it_would_damage(tmp_path):
     from imucal.commands.report import DEMO_MARKER, check_demo_folder
     from imucal.errors import ImucalError
 
-    assert_one_line_error(run_cli("demo", "-o", "", check=False), "-o is empty", "-o imucal-demo")
+    assert_one_line_error(run_here("demo", "-o", "", check=False), "-o is empty", "-o imucal-demo")
     existing = tmp_path / "f.mcap"
     existing.write_bytes(b"a recording")
-    assert_one_line_error(run_cli("demo", "-o", existing, check=False), "not a folder")
+    assert_one_line_error(run_here("demo", "-o", existing, check=False), "not a folder")
     assert existing.read_bytes() == b"a recording"
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "imu.yaml").write_text("mine")
     (busy / "cal.json").write_text("{}")
-    assert_one_line_error(run_cli("demo", "-o", busy, check=False), "holds other files",
+    assert_one_line_error(run_here("demo", "-o", busy, check=False), "holds other files",
                           "--force")
     assert (busy / "imu.yaml").read_text() == "mine" and (busy / "cal.json").read_text() == "{}"
     assert not (busy / "calibration.mcap").exists()

@@ -8,7 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_cli
+from conftest import ROOT, run_here
 
 from imucal.io.load import dead_sensor_doubt
 from imucal.session.reader import read_session
@@ -33,7 +33,7 @@ def _with_raw(tmp_path, fill) -> object:
 ])
 def test_constant_counts_are_warned(tmp_path, fill, needle):
     path = _with_raw(tmp_path, fill)
-    proc = run_cli("drift", path, "--json", check=False)
+    proc = run_here("drift", path, "--json", check=False)
     assert needle in proc.stderr and "not measuring" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
 

@@ -10,7 +10,7 @@ import sys
 import allantools
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, run_cli
+from conftest import assert_one_line_error, run_here
 
 from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_mean, clipped_window_means
@@ -190,7 +190,7 @@ def test_temperature_slope(tmp_path):
 
 def test_drift_cli_contract(tmp_path, gappy_session):
     yaml = tmp_path / "imu.yaml"
-    out = json.loads(run_cli("drift", gappy_session, "--json", "--kalibr", yaml).stdout)
+    out = json.loads(run_here("drift", gappy_session, "--json", "--kalibr", yaml).stdout)
     for sensor in ("accel", "gyro"):
         s = out[sensor]
         for key in ("mean", "std", "clipped_mean", "noise_density", "random_walk",
@@ -204,9 +204,9 @@ def test_drift_cli_contract(tmp_path, gappy_session):
     nd = float(values["gyroscope_noise_density"].split("#")[0])
     assert nd == pytest.approx(max(out["gyro"]["noise_density"]))
     assert float(values["update_rate"].split("#")[0]) == pytest.approx(out["rate_hz"], rel=1e-5)
-    human = run_cli("drift", gappy_session).stdout
+    human = run_here("drift", gappy_session).stdout
     assert "noise density" in human and "bias instability" in human
-    assert_one_line_error(run_cli("drift", gappy_session, "--basic", "mode", check=False),
+    assert_one_line_error(run_here("drift", gappy_session, "--basic", "mode", check=False),
                           "--basic")
 
 
@@ -301,7 +301,7 @@ def test_kalibr_file_never_holds_null(tmp_path, gappy_session):
     """60 s cannot show a random walk: the file holds an upper bound, says so, and the bound is
     not below the simulated truth."""
     yaml = tmp_path / "imu.yaml"
-    out = json.loads(run_cli("drift", gappy_session, "--json", "--kalibr", yaml).stdout)
+    out = json.loads(run_here("drift", gappy_session, "--json", "--kalibr", yaml).stdout)
     text = yaml.read_text()
     assert "null" not in text
     values = {k.strip(): float(v.split("#")[0]) for k, v in

@@ -12,6 +12,7 @@ from imucal.algo.attitude.drift_smoother import (
     drift_sums,
     drift_sums_reference,
     rts,
+    rts_compiled,
 )
 from imucal.algo.attitude.gyro_integration import strapdown
 
@@ -69,6 +70,32 @@ def test_rts_equals_batch_least_squares():
     assert np.allclose(xs, x_batch, atol=1e-9)
     for j in range(J):
         assert np.allclose(Ps[j], cov[j * n:(j + 1) * n, j * n:(j + 1) * n], atol=1e-9)
+
+
+def test_rts_compiled_equals_reference():
+    """The compiled RTS smoother (each node's measurements as one stacked update) equals the
+    plain one (sequential updates): a random 6-state system, nodes with none, one or two
+    measurements of different sizes, as the drift smoother's (accelerometer 2, rest 3)."""
+    rng = np.random.default_rng(11)
+    n, J = 6, 40
+    F = np.eye(n) + 0.05 * rng.normal(size=(J - 1, n, n))
+    A = rng.normal(size=(J - 1, n, n)) * 0.1
+    Q = A @ A.transpose(0, 2, 1) + 1e-4 * np.eye(n)
+    x0, P0 = rng.normal(size=n), np.diag(rng.uniform(0.5, 2.0, n))
+    meas = []
+    for j in range(J):
+        mj = []
+        if j % 4 != 1:
+            mj.append((rng.normal(size=(2, n)), rng.normal(size=2),
+                       np.diag(rng.uniform(0.01, 0.5, 2))))
+        if j % 5 == 0:
+            mj.append((rng.normal(size=(3, n)), rng.normal(size=3),
+                       np.diag(rng.uniform(0.01, 0.5, 3))))
+        meas.append(mj)
+    xs, Ps = rts(F, Q, x0, P0, meas)
+    xc, Pc = rts_compiled(F, Q, x0, P0, meas)
+    assert np.allclose(xc, xs, rtol=1e-9, atol=1e-11)
+    assert np.allclose(Pc, Ps, rtol=1e-9, atol=1e-11)
 
 
 def _linear_acceleration(t: np.ndarray, q: np.ndarray, seed: int) -> np.ndarray:

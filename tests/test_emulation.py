@@ -15,8 +15,11 @@ from imucal.session.reader import read_session
 
 PTY = Path("/tmp/simavr-uart0")
 HAVE = Path("/usr/share/arduino/Arduino.mk").exists() and Path("/usr/include/simavr").exists()
-pytestmark = pytest.mark.skipif(not HAVE and not os.environ.get("IMUCAL_CI"),
-                                reason="gcc-avr/arduino-mk/simavr not installed (CI installs them)")
+pytestmark = [pytest.mark.skipif(not HAVE and not os.environ.get("IMUCAL_CI"),
+                                 reason="gcc-avr/arduino-mk/simavr not installed (CI installs them)"),
+              # the emulated UART and bus run in real time, and the pty path is fixed
+              # (conftest: alone under -n 2)
+              pytest.mark.alone]
 
 
 def build_firmware(work: Path, flags: str = "") -> Path:

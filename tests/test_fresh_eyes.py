@@ -4,7 +4,7 @@ outputs across commands): each reproduced as a user runs the CLI."""
 import json
 
 import pytest
-from conftest import ROOT, assert_one_line_error, make_session, run_cli, run_in_process
+from conftest import ROOT, assert_one_line_error, make_session, run_cli, run_here, run_in_process
 
 MULTI = ROOT / "sample_logs" / "multi_position.mcap"
 STATIC = ROOT / "sample_logs" / "static.mcap"
@@ -12,20 +12,20 @@ STATIC = ROOT / "sample_logs" / "static.mcap"
 
 def test_calibrate_window_longer_than_the_still_start_is_worded_as_such():
     """`--window 1e9` used to say "the sensor moves after 0.0 s"."""
-    proc = run_cli("calibrate", MULTI, "--no-annotations", "--window", "1e9", check=False)
+    proc = run_here("calibrate", MULTI, "--no-annotations", "--window", "1e9", check=False)
     assert_one_line_error(proc, "--window 1e+09 s is not shorter than the still start",
                           "--init 10 s")
     assert "moves after" not in proc.stderr and proc.returncode == 2
 
 
 def test_calibrate_window_longer_than_the_recording_names_the_recording():
-    proc = run_cli("calibrate", MULTI, "--no-annotations", "--threshold", "1", "--window",
+    proc = run_here("calibrate", MULTI, "--no-annotations", "--threshold", "1", "--window",
                    "1e9", check=False)
     assert_one_line_error(proc, "--window 1e+09 s is longer than the recording (223.1 s)")
 
 
 def test_drift_window_too_long_for_the_recording_suggests_a_window_that_fits():
-    proc = run_cli("drift", STATIC, "--window", "900000", check=False)
+    proc = run_here("drift", STATIC, "--window", "900000", check=False)
     assert_one_line_error(proc, "17,927 samples is too short", "--window of at most 1,792")
 
 
@@ -47,31 +47,31 @@ def test_a_flipped_bit_in_the_header_or_magic_is_named_as_damage_with_repair(tmp
     """A flip at byte 8 (the header record's type) used to read "the file is cut short at byte
     8; recovered … (8 of 1256218 bytes)", and one in the magic "not an MCAP file"."""
     path = _flipped(tmp_path, byte)
-    proc = run_cli("info", path, "--json")
+    proc = run_here("info", path, "--json")
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], proc.stderr
     assert "cut short" not in lines[0] and f"imucal repair {path.name}" in lines[0]
     info = json.loads(proc.stdout)
     assert info["samples"] == 17927 and info["recovered_bytes"] > info["file_bytes"] - 4000
     fixed = tmp_path / "fixed.mcap"
-    run_cli("repair", path, "-o", fixed)
-    again = run_cli("info", fixed, "--json")
+    run_here("repair", path, "-o", fixed)
+    again = run_here("info", fixed, "--json")
     assert json.loads(again.stdout)["samples"] == 17927 and "imucal repair" not in again.stderr
     # the damaged session is still a recording: no analysis output replaces it
-    assert_one_line_error(run_cli("export", STATIC, "-o", path, check=False), "session")
+    assert_one_line_error(run_here("export", STATIC, "-o", path, check=False), "session")
 
 
 def test_too_few_poses_names_the_same_full_model_count_as_the_model_choice(tmp_path):
     """It said "the full model 10" where the model choice and --model 9 say "needs 12"."""
     three = make_session(tmp_path, "three", scenario="multi-position", poses=3, seed=1)
-    proc = run_cli("calibrate", three, check=False)
+    proc = run_here("calibrate", three, check=False)
     assert_one_line_error(proc, "found 3 still pose(s)", "the full model 12, --min-poses")
-    proc = run_cli("calibrate", three, "--min-poses", "14", check=False)
+    proc = run_here("calibrate", three, "--min-poses", "14", check=False)
     assert_one_line_error(proc, "the full model 14, --min-poses")
     eight = make_session(tmp_path, "eight", scenario="multi-position", poses=8, seed=1)
-    out = run_cli("calibrate", eight, "--json")
+    out = run_here("calibrate", eight, "--json")
     assert "the full model needs 12" in json.loads(out.stdout)["accel"]["model_reason"]
-    assert_one_line_error(run_cli("calibrate", eight, "--model", "9", check=False),
+    assert_one_line_error(run_here("calibrate", eight, "--model", "9", check=False),
                           "the full 9-parameter model needs at least 12")
 
 
@@ -87,9 +87,9 @@ def test_replay_warns_in_the_style_of_every_other_command(tmp_path):
     """replay's damage warning came from the warnings machinery as "imucal: warning: …", every
     other command's as "warning: …"."""
     path = _flipped(tmp_path, 8)
-    replay = run_cli("replay", path, "--live", "--no-wait", "--speed", "1e6", "--live-port",
+    replay = run_here("replay", path, "--live", "--no-wait", "--speed", "1e6", "--live-port",
                      str(_free_port()))
-    info = run_cli("info", path)
+    info = run_here("info", path)
     for proc in (replay, info):
         lines = [ln for ln in proc.stderr.splitlines() if "imucal repair" in ln]
         assert len(lines) == 1 and lines[0].startswith(f"warning: {path.name}: 1 damaged"), \
@@ -102,10 +102,10 @@ def test_a_damaged_files_batch_failure_carries_its_error_and_the_damage(tmp_path
     warning (with `imucal repair`) it printed before."""
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(STATIC.read_bytes()[:600_000])
-    single = run_cli("calibrate", cut, check=False)
+    single = run_here("calibrate", cut, check=False)
     error = [ln for ln in single.stderr.splitlines() if ln.startswith("imucal: error: ")]
     assert len(error) == 1 and "cut short" in single.stderr
-    batch = run_cli("batch", "calibrate", cut, "--workers", "0", check=False)
+    batch = run_here("batch", "calibrate", cut, "--workers", "0", check=False)
     assert batch.returncode == 1
     lines = [ln.strip() for ln in batch.stderr.splitlines() + batch.stdout.splitlines()
              if ln.strip().startswith("failed:")]
@@ -113,7 +113,7 @@ def test_a_damaged_files_batch_failure_carries_its_error_and_the_damage(tmp_path
     for line in lines:
         assert error[0].removeprefix("imucal: error: ") in line
         assert "cut short" in line and "imucal repair cut.mcap" in line
-    doc = json.loads(run_cli("batch", "calibrate", cut, "--workers", "0", "--json",
+    doc = json.loads(run_here("batch", "calibrate", cut, "--workers", "0", "--json",
                              check=False).stdout)
     assert doc["results"][0]["error"] == error[0].removeprefix("imucal: error: ")
     assert any("cut short" in w for w in doc["results"][0]["batch"]["warnings"])
@@ -152,8 +152,8 @@ def test_export_frame_log_names_its_frame_and_works_for_an_imported_session(tmp_
     if not ulg.exists():
         pytest.skip("shared flight logs not present")
     direct, sensor = tmp_path / "direct.csv", tmp_path / "sensor.csv"
-    run_cli("export", ulg, "--frame", "log", "-o", direct)
-    run_cli("export", ulg, "-o", sensor)
+    run_here("export", ulg, "--frame", "log", "-o", direct)
+    run_here("export", ulg, "-o", sensor)
     assert direct.read_text().splitlines()[0] == "t,ax_frd,ay_frd,az_frd,gx_frd,gy_frd,gz_frd,temp"
     assert sensor.read_text().splitlines()[0] == "t,ax,ay,az,gx,gy,gz,temp"  # the contract
     frd = np.loadtxt(direct, delimiter=",", skiprows=1)
@@ -161,9 +161,9 @@ def test_export_frame_log_names_its_frame_and_works_for_an_imported_session(tmp_
     assert np.array_equal(frd[:, 1:7], sen[:, 1:7] * [1, -1, -1, 1, -1, -1])
     assert frd[:, 3].mean() < -9  # FRD, flat: (0, 0, −g)
     session = tmp_path / "imported.mcap"
-    run_cli("import", ulg, "-o", session)
+    run_here("import", ulg, "-o", session)
     imported = tmp_path / "imported.csv"
-    run_cli("export", session, "--frame", "log", "-o", imported)
+    run_here("export", session, "--frame", "log", "-o", imported)
     imp = np.loadtxt(imported, delimiter=",", skiprows=1)
     assert imported.read_text().splitlines()[0] == direct.read_text().splitlines()[0]
     # the session holds ±2 g / ±250 deg/s counts: equal within the import's rounding
@@ -171,10 +171,10 @@ def test_export_frame_log_names_its_frame_and_works_for_an_imported_session(tmp_
     assert np.abs(imp[:, 4:7] - frd[:, 4:7]).max() < 6.7e-5
     # read back, the FRD CSV is the sensor frame again, to the digit
     back, session_csv = tmp_path / "back.csv", tmp_path / "session.csv"
-    run_cli("export", imported, "-o", back)
-    run_cli("export", session, "-o", session_csv)
+    run_here("export", imported, "-o", back)
+    run_here("export", session, "-o", session_csv)
     assert back.read_bytes() == session_csv.read_bytes()
-    proc = run_cli("export", STATIC, "--frame", "log", "-o", tmp_path / "x.csv", check=False)
+    proc = run_here("export", STATIC, "--frame", "log", "-o", tmp_path / "x.csv", check=False)
     assert_one_line_error(proc, "recorded in imucal's sensor frame", "drop --frame log")
 
 
@@ -196,16 +196,16 @@ def test_export_frame_log_names_its_frame_and_works_for_an_imported_session(tmp_
 ])
 def test_capture_refuses_options_its_source_does_not_take(tmp_path, args, needle):
     out = tmp_path / "c.mcap"
-    proc = run_cli("capture", *args, "--duration", "0.2", "-o", out, check=False)
+    proc = run_here("capture", *args, "--duration", "0.2", "-o", out, check=False)
     assert_one_line_error(proc, needle)
     assert proc.returncode == 2 and not out.exists()
 
 
 def test_capture_takes_the_options_of_its_source(tmp_path):
     out = tmp_path / "c.mcap"
-    run_cli("capture", "--source", "sim", "--scenario", "flight", "--rate", "200", "--dlpf",
+    run_here("capture", "--source", "sim", "--scenario", "flight", "--rate", "200", "--dlpf",
             "2", "--accel-range", "8", "--speed", "20", "--duration", "0.5", "-o", out)
-    assert json.loads(run_cli("info", out, "--json").stdout)["config"]["accel_range_g"] == 8
+    assert json.loads(run_here("info", out, "--json").stdout)["config"]["accel_range_g"] == 8
 
 
 @pytest.mark.parametrize(("rate", "dlpf", "needle"), [
@@ -217,29 +217,29 @@ def test_capture_takes_the_options_of_its_source(tmp_path):
 def test_capture_and_simulate_refuse_the_same_rates_in_the_same_words(tmp_path, rate, dlpf,
                                                                      needle):
     """capture accepted 0.1–8000 Hz whatever the DLPF, simulate 4–1000 Hz."""
-    cap = run_cli("capture", "--source", "sim", "--rate", rate, "--dlpf", dlpf, "--duration",
+    cap = run_here("capture", "--source", "sim", "--rate", rate, "--dlpf", dlpf, "--duration",
                   "0.2", "-o", tmp_path / "c.mcap", check=False)
-    sim = run_cli("simulate", "static", "--rate", rate, "--dlpf", dlpf, "--duration", "1", "-o",
+    sim = run_here("simulate", "static", "--rate", rate, "--dlpf", dlpf, "--duration", "1", "-o",
                   tmp_path / "s.mcap", check=False)
     assert_one_line_error(cap, needle)
     assert_one_line_error(sim, needle)
     assert cap.stderr == sim.stderr
     if rate != "nan":  # a real sensor's source: the chip's range at its DLPF, in those words
-        chip = run_cli("capture", "--source", "i2c", "--bus", "99", "--rate", rate, "--dlpf",
+        chip = run_here("capture", "--source", "i2c", "--bus", "99", "--rate", rate, "--dlpf",
                        dlpf, "-o", tmp_path / "i.mcap", check=False)
         assert_one_line_error(chip, "between 3.906 (1 kHz / 256) and "
                               + ("8000 Hz" if dlpf == "0" else "1000 Hz"))
 
 
 def test_the_simulator_s_own_limit_is_one_message_for_both(tmp_path):
-    cap = run_cli("capture", "--source", "sim", "--rate", "2000", "--dlpf", "0", "--duration",
+    cap = run_here("capture", "--source", "sim", "--rate", "2000", "--dlpf", "0", "--duration",
                   "0.2", "-o", tmp_path / "c.mcap", check=False)
-    sim = run_cli("simulate", "static", "--rate", "2000", "--dlpf", "0", "--duration", "1",
+    sim = run_here("simulate", "static", "--rate", "2000", "--dlpf", "0", "--duration", "1",
                   "-o", tmp_path / "s.mcap", check=False)
     assert_one_line_error(cap, "and 1000 Hz (the simulator computes 1000 samples/s)")
     assert cap.stderr == sim.stderr
     # the slowest rate the chip runs at is taken by both
-    run_cli("simulate", "static", "--rate", "3.90625", "--duration", "10", "-o",
+    run_here("simulate", "static", "--rate", "3.90625", "--duration", "10", "-o",
             tmp_path / "slow.mcap")
 
 
@@ -254,7 +254,7 @@ def test_no_command_creates_missing_output_folders(tmp_path, args):
     """`demo -o a/b` (and simulate, capture, batch --report-dir) made the missing folders,
     where every analysis command refuses them: now all refuse, in the same words."""
     args = [a.replace("{T}", str(tmp_path)) for a in args]
-    proc = run_cli(*args, check=False)
+    proc = run_here(*args, check=False)
     assert_one_line_error(proc, f"the folder {tmp_path / 'a'}", "does not exist",
                           "create it first")
     assert not (tmp_path / "a").exists()
@@ -262,7 +262,7 @@ def test_no_command_creates_missing_output_folders(tmp_path, args):
 
 def test_demo_and_report_dir_make_their_own_folder_inside_an_existing_one(tmp_path):
     (tmp_path / "a").mkdir()
-    run_cli("batch", "report", STATIC, "--workers", "0", "--report-dir", tmp_path / "a" / "r")
+    run_here("batch", "report", STATIC, "--workers", "0", "--report-dir", tmp_path / "a" / "r")
     assert (tmp_path / "a" / "r" / "static.html").is_file()
 
 
@@ -274,7 +274,7 @@ def test_report_summary_csv_carries_the_sensor_moved_caveat(tmp_path):
     import numpy as np
 
     still = tmp_path / "still.csv"
-    run_cli("export", STATIC, "-o", still)
+    run_here("export", STATIC, "-o", still)
     rows = np.loadtxt(still, delimiter=",", skiprows=1)
     bump = (rows[:, 0] > 90) & (rows[:, 0] < 92)  # 2 s of 0.2 rad/s wobble in 180 s
     rows[bump, 4] += 0.2 * np.sin(2 * np.pi * 2 * rows[bump, 0])
@@ -283,7 +283,7 @@ def test_report_summary_csv_carries_the_sensor_moved_caveat(tmp_path):
                comments="")
     for path, expect in ((moved, True), (STATIC, False)):
         summary = tmp_path / f"{path.stem}.summary.csv"
-        run_cli("report", path, "-o", tmp_path / f"{path.stem}.html", "--summary", summary)
+        run_here("report", path, "-o", tmp_path / f"{path.stem}.html", "--summary", summary)
         with open(summary, newline="") as f:
             table = list(csv.reader(f))
         assert table[0] == ["source", "table", "name", "axis", "value", "unit", "note"]
@@ -312,7 +312,7 @@ def test_ctrl_c_in_a_command_is_one_interrupted_line_with_exit_130(capsys, monke
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(imucal.io.load, "load_imu_and_session", interrupted)
+    monkeypatch.setattr(imucal.io.load, "read_session", interrupted)  # while loading
     out = tmp_path / "x.csv"
     code, stdout, err = _main(capsys, "export", STATIC, "-o", out)
     assert code == 130 and stdout == ""

@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import ROOT, run_cli
+from conftest import ROOT, run_here
 
 from imucal.analysis.fuse_settings import METHODS, inapplicable_parameters
 
@@ -23,7 +23,7 @@ FLIGHT = ROOT / "sample_logs" / "flight.mcap"
     ("accel", ["--time-constant", "0.4"], "--time-constant"),
 ])
 def test_fuse_refuses_another_methods_option(method, args, flag):
-    proc = run_cli("fuse", FLIGHT, "--method", method, *args, check=False)
+    proc = run_here("fuse", FLIGHT, "--method", method, *args, check=False)
     assert proc.returncode == 2
     assert f"{flag} does not apply to --method {method}" in proc.stderr, proc.stderr
 
@@ -34,7 +34,7 @@ def test_fuse_refuses_another_methods_option(method, args, flag):
     ("gyro", ["--kinematics", "euler"]),
 ])
 def test_fuse_takes_its_own_options(method, args):
-    out = json.loads(run_cli("fuse", FLIGHT, "--method", method, *args, "--json").stdout)
+    out = json.loads(run_here("fuse", FLIGHT, "--method", method, *args, "--json").stdout)
     assert out["method"] == method
 
 
@@ -46,21 +46,21 @@ def test_every_method_knows_its_parameters():
 
 
 def test_gain_is_null_when_the_time_constant_set_it():
-    p = json.loads(run_cli("fuse", FLIGHT, "--time-constant", "0.2", "--json").stdout)
+    p = json.loads(run_here("fuse", FLIGHT, "--time-constant", "0.2", "--json").stdout)
     assert p["parameters"]["gain"] is None and 0.9 < p["parameters"]["effective_gain"] < 1
-    p = json.loads(run_cli("fuse", FLIGHT, "--json").stdout)
+    p = json.loads(run_here("fuse", FLIGHT, "--json").stdout)
     assert p["parameters"]["gain"] == 0.95
 
 
 def test_sweep_refuses_another_methods_grid():
-    proc = run_cli("sweep", FLIGHT, "--method", "quaternion", "--gains", "0.9", check=False)
+    proc = run_here("sweep", FLIGHT, "--method", "quaternion", "--gains", "0.9", check=False)
     assert proc.returncode == 2 and "--method quaternion sweeps --taus" in proc.stderr
 
 
 def test_sweep_advice_is_an_option_fuse_takes_and_edges_are_warned():
-    proc = run_cli("sweep", FLIGHT, "--gains", "1")  # the gyro alone: T = ∞
+    proc = run_here("sweep", FLIGHT, "--gains", "1")  # the gyro alone: T = ∞
     assert "fuse with --gain 1" in proc.stdout and "--time-constant inf" not in proc.stdout
-    proc = run_cli("sweep", FLIGHT, "--gains", "0.5,1")
+    proc = run_here("sweep", FLIGHT, "--gains", "0.5,1")
     assert "grid's first (0.5)" in proc.stderr
-    proc = run_cli("sweep", FLIGHT, "--gains", "0.9,0.95,0.99")
+    proc = run_here("sweep", FLIGHT, "--gains", "0.9,0.95,0.99")
     assert "use --time-constant" in proc.stdout

@@ -211,6 +211,7 @@ def test_live_attitude_kernel_equals_its_python_form(flight_1khz, monkeypatch):
 
 
 # ---------------------------------------------------------------- the bounded queue
+@pytest.mark.alone  # measures real time (conftest: alone under -n 2)
 def test_a_stalled_view_never_stalls_the_offer_and_counts_what_it_skipped(monkeypatch):
     from imucal.device.capture import CaptureStats
     from imucal.device.sources import Chunk
@@ -260,6 +261,7 @@ def test_settings_are_validated_and_loopback_is_the_default():
 
 
 # ---------------------------------------------------------------- capture --live
+@pytest.mark.alone  # measures real time (conftest: alone under -n 2)
 def test_capture_live_1khz_reaches_the_viewer_and_the_file_holds_everything(tmp_path):
     """A 1 kHz simulated capture with --live: a client subscribed to every channel receives
     ≥ 99 % of the samples recorded after it subscribed, byte for byte as stored, within 50 ms;
@@ -326,6 +328,7 @@ def test_capture_live_1khz_reaches_the_viewer_and_the_file_holds_everything(tmp_
           f"{p99:.2f} ms, max {steady.max():.2f} ms; over all {lat_ms.max():.2f} ms max")
 
 
+@pytest.mark.alone  # measures real time (conftest: alone under -n 2)
 def test_a_viewer_that_stops_reading_costs_the_recording_nothing(tmp_path):
     from imucal.session.reader import read_session
 
@@ -361,6 +364,7 @@ def test_busy_port_and_bad_options_are_one_line_errors(tmp_path):
 
 
 # ---------------------------------------------------------------- replay --live
+@pytest.mark.alone  # measures real time (conftest: alone under -n 2)
 def test_replay_streams_a_recorded_session(tmp_path):
     from imucal.session.reader import read_session
     from imucal.sim.simulator import SimSettings, simulate
@@ -548,6 +552,7 @@ def short_1khz(tmp_path_factory):
     return path
 
 
+@pytest.mark.alone  # measures real time (conftest: alone under -n 2)
 @pytest.mark.parametrize("viewer", ["reading", "stalled"])
 def test_replay_exits_in_bounded_time_whatever_the_viewer_does(short_1khz, viewer):
     """`replay --live` of a 3 s session at 2× real time ends (exit status 0) within a bound of
@@ -576,6 +581,7 @@ def test_replay_exits_in_bounded_time_whatever_the_viewer_does(short_1khz, viewe
         assert np.array_equal(got["counter"], read_session(short_1khz).counter)
 
 
+@pytest.mark.alone  # measures real time (conftest: alone under -n 2)
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
 def test_replay_waiting_for_a_viewer_stops_at_once_on_a_signal(short_1khz, sig):
     """Nobody subscribes (a viewer connected with no panel open never does): the replay says

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, run_cli
+from conftest import SHARED_DATA, run_here
 
 FLIGHT = SHARED_DATA / "flight_logs"
 needs_data = pytest.mark.skipif(not (FLIGHT / "test.BIN").exists(),
@@ -98,11 +98,11 @@ def test_a_flipped_bit_in_a_dataflash_accel_is_dropped_and_named(tmp_path):
     assert "IMU[0]: 1 sample(s) with values no IMU measures dropped" in warn
     assert "sample 10 of 45" in warn and "320 g" in warn
     assert bad.log_info["source"]["samples"] == 44
-    proc = run_cli("export", path, "-o", tmp_path / "x.csv")
+    proc = run_here("export", path, "-o", tmp_path / "x.csv")
     assert "no IMU measures" in proc.stderr
     az = np.genfromtxt(tmp_path / "x.csv", delimiter=",", names=True)["az"]
     assert az.size == 44 and np.abs(az).max() < 20
-    res = json.loads(run_cli("import", path, "-o", tmp_path / "s.mcap", "--json").stdout)
+    res = json.loads(run_here("import", path, "-o", tmp_path / "s.mcap", "--json").stdout)
     assert res["samples"] == 44 and res["accel_range_g"] == 2  # not ±16 g for one bad value
     from imucal.session.reader import read_session
 
@@ -214,7 +214,7 @@ def test_bad_dataflash_time_stamps_are_dropped_and_named(tmp_path, case):
     assert bad.dropped == clean.dropped + 1
     assert any("1 sample(s) with a time stamp out of sequence dropped" in w and
                "sample 11 of 45" in w for w in bad.log_info["warnings"])
-    info = json.loads(run_cli("info", path, "--json").stdout)
+    info = json.loads(run_here("info", path, "--json").stdout)
     assert info["samples"] == 44 and info["duration_s"] < 1.0
 
 
@@ -228,7 +228,7 @@ def test_a_constant_zero_temperature_is_no_temperature(tmp_path):
         data = read_log(path, sel)
         assert data.temp is None and not data.log_info["source"]["temperature"]
         assert any("exactly 0.0 °C on every sample" in n for n in data.log_info["notes"])
-    run_cli("export", path, "-o", tmp_path / "x.csv")
+    run_here("export", path, "-o", tmp_path / "x.csv")
     header = (tmp_path / "x.csv").read_text().splitlines()[0]
     assert "temp" not in header
     warm = read_log(FLIGHT / "sample_log_small.ulg")  # a real temperature stays
@@ -255,7 +255,7 @@ def test_a_cut_ulog_with_appended_data_is_reported_cut(tmp_path):
         data = read_log(cut)
         assert data.n <= whole.n and (data.n < whole.n or frac > 0.9)
         assert any("cut short" in w for w in data.log_info["warnings"]), frac
-    proc = run_cli("info", tmp_path / "cut50.ulg", "--json")
+    proc = run_here("info", tmp_path / "cut50.ulg", "--json")
     out = json.loads(proc.stdout)
     assert out["truncated"] and 0 < out["samples"] < 2373 and "cut short" in proc.stderr
     at_offset = tmp_path / "at.ulg"  # cut exactly where the appended data should start

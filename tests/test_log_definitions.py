@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import SHARED_DATA, assert_one_line_error, run_cli
+from conftest import SHARED_DATA, assert_one_line_error, run_here
 
 FLIGHT = SHARED_DATA / "flight_logs"
 needs_data = pytest.mark.skipif(not (FLIGHT / "test.BIN").exists(),
@@ -42,7 +42,7 @@ def _imu_fmt_flip(b: bytearray) -> None:
 @needs_data
 def test_a_damaged_field_name_skips_the_topic_and_names_it(tmp_path):
     path = _edited(tmp_path, "sample_log_small.ulg", "nameflip.ulg", _name_flip)
-    proc = run_cli("info", path, "--json")
+    proc = run_here("info", path, "--json")
     out = json.loads(proc.stdout)
     assert out["source"] == "PX4 ULog:sensor_accel+sensor_gyro[0]"
     lost = [w for w in out["log"]["warnings"] if "cannot be read" in w]
@@ -50,10 +50,10 @@ def test_a_damaged_field_name_skips_the_topic_and_names_it(tmp_path):
     assert "no gyro_rad[3] field" in lost[0] and "reading sensor_accel+sensor_gyro[0]" in lost[0]
     assert lost[0] in proc.stderr
     # the other sources stay readable, by name too
-    out = json.loads(run_cli("info", path, "--topic", "sensor_accel", "--imu", "1",
+    out = json.loads(run_here("info", path, "--topic", "sensor_accel", "--imu", "1",
                              "--json").stdout)
     assert out["source"] == "PX4 ULog:sensor_accel+sensor_gyro[1]" and out["samples"] == 6
-    assert_one_line_error(run_cli("fuse", path, "--topic", "sensor_combined", check=False),
+    assert_one_line_error(run_here("fuse", path, "--topic", "sensor_combined", check=False),
                           "--topic sensor_combined", "cannot be read", "gyro_rad[3]",
                           "sensor_accel+sensor_gyro[0]")
 
@@ -61,7 +61,7 @@ def test_a_damaged_field_name_skips_the_topic_and_names_it(tmp_path):
 @needs_data
 def test_a_damaged_field_type_names_the_source_lost(tmp_path):
     path = _edited(tmp_path, "sample_log_small.ulg", "defflip.ulg", _type_flip)
-    proc = run_cli("info", path, "--json")
+    proc = run_here("info", path, "--json")
     out = json.loads(proc.stdout)
     assert out["source"] == "PX4 ULog:sensor_accel+sensor_gyro[0]"
     lost = [w for w in out["log"]["warnings"] if "cannot be read" in w]
@@ -73,20 +73,20 @@ def test_a_damaged_field_type_names_the_source_lost(tmp_path):
 @needs_data
 def test_a_ulog_that_lost_sync_is_reported_damaged_not_misconfigured(tmp_path):
     path = _edited(tmp_path, "sample_log_small.ulg", "lostsync.ulg", lambda b: b.pop(32076))
-    proc = run_cli("info", path, check=False)
+    proc = run_here("info", path, check=False)
     assert_one_line_error(proc, "lostsync.ulg", "damaged", "breaks at byte 32079 of 921630",
                           "in the definitions", "could not be attributed")
     assert proc.returncode == 2 and "record again" not in proc.stderr
     # a log that holds no IMU topic keeps its own advice
     head = tmp_path / "head.ulg"
     head.write_bytes((FLIGHT / "sample_log_small.ulg").read_bytes()[:3000])
-    assert_one_line_error(run_cli("info", head, check=False), "no IMU data", "record again")
+    assert_one_line_error(run_here("info", head, check=False), "no IMU data", "record again")
 
 
 @needs_data
 def test_a_damaged_imu_fmt_record_is_named_in_the_source_choice(tmp_path):
     path = _edited(tmp_path, "test.BIN", "fmtflip.BIN", _imu_fmt_flip)
-    proc = run_cli("info", path, "--json")
+    proc = run_here("info", path, "--json")
     out = json.loads(proc.stdout)
     assert out["source"] == "ArduPilot DataFlash:IMU2[1]"
     lost = [w for w in out["log"]["warnings"] if "cannot be read" in w]
@@ -94,7 +94,7 @@ def test_a_damaged_imu_fmt_record_is_named_in_the_source_choice(tmp_path):
     assert "'QgfffffIIfBBHH'" in lost[0] and "damaged FMT record" in lost[0]
     assert "reading IMU2[1] instead" in lost[0] and "another sensor than IMU[0]" in lost[0]
     assert lost[0] in proc.stderr
-    proc = run_cli("drift", path, "--imu", "0", "--window", "4", check=False)
+    proc = run_here("drift", path, "--imu", "0", "--window", "4", check=False)
     assert_one_line_error(proc, "--imu 0", "cannot be read", "IMU[0] (45 records",
                           "IMU2[1] (45 samples")
     assert proc.returncode == 2
@@ -336,3 +336,151 @@ def test_flip_counts_reported(capsys):
     with capsys.disabled():
         print(f"\ndefinition flips: {FLIPS['ulog']} in ULog, {FLIPS['dataflash']} in DataFlash; "
               f"{FLIPS['errors']} one-line errors, {FLIPS['changed']} changed reads (warned)")
+
+
+def _fmt_of(b: bytes, name: bytes) -> int:
+    """Where the FMT record of ``name`` starts."""
+    i = b.find(b"\xa3\x95\x80")
+    while b[i + 5 : i + 9].rstrip(b"\0") != name:
+        i = b.find(b"\xa3\x95\x80", i + 89)
+    return i
+
+
+@needs_data
+@pytest.mark.parametrize("bit", range(8))
+def test_a_damaged_fmt_type_byte_names_the_type_and_falls_back(tmp_path, bit):
+    """Leftover: IMU's FMT type byte flipped (133 becomes another type's id, PARM's 129 at bit
+    2, or an unused one) stopped pymavlink at the first IMU record ("unknown msg type"): the
+    error was "IMU[0] holds no samples" or "no IMU source", with IMU2 never offered. Now the
+    FMT record is recognised (one bit from the type its records carry, whose length they chain
+    with), IMU[0] is named lost and not read as data, and the rest of the log is read."""
+    def edit(b: bytearray) -> None:
+        b[_fmt_of(b, b"IMU") + 3] ^= 1 << bit
+
+    path = _edited(tmp_path, "test.BIN", "type.BIN", edit)
+    proc = run_here("info", path, "--json")
+    out = json.loads(proc.stdout)
+    assert out["source"] == "ArduPilot DataFlash:IMU2[1]", proc.stderr
+    lost = [w for w in out["log"]["warnings"] if "cannot be read" in w]
+    assert len(lost) == 1 and lost[0].startswith("IMU[0] (45 records, the first at byte "), lost
+    assert f"declares type {133 ^ (1 << bit)}" in lost[0] and "one bit from 133" in lost[0]
+    assert "reading IMU2[1] instead" in lost[0] and "another sensor than IMU[0]" in lost[0]
+    if bit == 2:
+        assert "(declared by PARM's FMT record too)" in lost[0]
+    from imucal.logs.common import SourceSelection
+    from imucal.logs.dataflash import read_dataflash
+
+    sel = SourceSelection(imu=1)
+    good, d = read_dataflash(FLIGHT / "test.BIN", sel), read_dataflash(path, sel)
+    assert d.attitude_topic == good.attitude_topic == "ATT"  # the rest reads as before
+    assert np.array_equal(d.attitude_q, good.attitude_q) and np.array_equal(d.gyro, good.gyro)
+    assert d.metadata["param.AHRS_TRIM_X"] == good.metadata["param.AHRS_TRIM_X"]
+    assert_one_line_error(run_here("drift", path, "--imu", "0", "--window", "4", check=False),
+                          "--imu 0", "IMU[0] (45 records", "one bit from 133")
+
+
+@needs_data
+def test_a_damaged_fmt_type_byte_of_another_type_is_named_and_the_imu_read(tmp_path):
+    """GPSB's FMT type byte flipped to IMU's id (133; the log holds no GPSB record): the two
+    FMT records of type 133 are told apart by the length its records chain with; the IMU is
+    read as intact, and GPSB's FMT record named damaged."""
+    from imucal.logs import read_log
+
+    def edit(b: bytearray) -> None:
+        b[_fmt_of(b, b"GPSB") + 3] ^= 1  # 132 -> 133
+
+    d = read_log(_edited(tmp_path, "test.BIN", "gpsb.BIN", edit))
+    good = read_log(FLIGHT / "test.BIN")
+    assert d.source == good.source and np.array_equal(d.gyro, good.gyro)
+    text = " | ".join(d.log_info["warnings"])
+    assert "GPSB cannot be read: its type id 133 is declared by two FMT records " \
+        "(GPSB's at byte 356 and IMU's at byte 712): GPSB's is the damaged one" in text, text
+
+
+@needs_data
+def test_a_damaged_fmt_length_of_another_type_no_longer_swallows_imu_records(tmp_path):
+    """Leftover (found by a sweep of the FMT type and length bytes): PM's FMT length flipped
+    (31 -> 159) made pymavlink step over the records after PM's, an IMU sample among them:
+    IMU[0] read 44 of its 45 samples without a word. The length that disagrees with the
+    format, where the format's length is the one the records chain with, is named and the
+    records after it read as written."""
+    from imucal.logs import read_log
+
+    def edit(b: bytearray) -> None:
+        b[_fmt_of(b, b"PM") + 4] ^= 0x80
+
+    d = read_log(_edited(tmp_path, "test.BIN", "pm.BIN", edit))
+    good = read_log(FLIGHT / "test.BIN")
+    assert d.source == good.source and np.array_equal(d.gyro, good.gyro)
+    text = " | ".join(d.log_info["warnings"])
+    assert "the log is damaged: PM (1 record, the first at byte " in text and \
+        "gives a length of 159 bytes, its format 'QHHIIII' and its records 31" in text, text
+
+
+def _empty(b: bytearray) -> None:
+    del b[:]
+
+
+@needs_data
+@pytest.mark.parametrize(("src", "edit", "needles"), [
+    ("sample_log_small.ulg", _empty, ("the file is empty (0 bytes)", "copy the .ulg")),
+    ("test.BIN", _empty, ("the file is empty (0 bytes)", "copy the .bin")),
+    ("sample_log_small.ulg", lambda b: b.__delitem__(slice(7, None)),
+     ("cut short inside its 16-byte ULog header (7 bytes)", "copy the .ulg")),
+])
+def test_an_empty_log_is_called_empty_whatever_its_format(tmp_path, src, edit, needles):
+    """Leftover: an empty ULog said "damaged before its first data" where an empty .bin said
+    "empty"."""
+    path = _edited(tmp_path, src, "e" + Path(src).suffix, edit)
+    proc = run_here("info", path, check=False)
+    assert_one_line_error(proc, *needles)
+    assert proc.returncode == 2 and "damaged before its first data" not in proc.stderr
+
+
+def _ulog_data_messages(raw: bytes, topics: tuple[str, ...]) -> list[tuple[int, str]]:
+    """(offset, topic[instance]) of every data message of ``topics``."""
+    pos, subs, out = 16, {}, []
+    while pos + 3 <= len(raw):
+        size, kind = struct.unpack_from("<HB", raw, pos)
+        if kind == ord("A"):
+            subs[struct.unpack_from("<H", raw, pos + 4)[0]] = \
+                f"{raw[pos + 6 : pos + 3 + size].decode()}[{raw[pos + 3]}]"
+        elif kind == ord("D"):
+            name = subs.get(struct.unpack_from("<H", raw, pos + 3)[0], "")
+            if name.split("[")[0] in topics:
+                out.append((pos, name))
+        pos += 3 + size
+    return out
+
+
+@needs_data
+@FLIP_SETTINGS
+@given(data=st.data())
+def test_a_damaged_data_message_type_byte_names_its_topic(intact, tmp_path, data):
+    """Leftover: a flipped bit in a data message's type byte made pyulog skip the message
+    without a word (an unknown type is skipped as a newer one; 'D' flipped to 'L' reads as a
+    logging message), or, as type 0, gave the generic "pyulog skipped the damaged bytes". The
+    message is now named by its topic (its id and size are a subscription's), every time."""
+    raw, good = intact["sample_log_small.ulg"]
+    messages = _ulog_data_messages(raw, ("sensor_combined", "sensor_accel", "sensor_gyro",
+                                         "vehicle_attitude"))
+    pos, topic = data.draw(st.sampled_from(messages))
+    kind = data.draw(st.sampled_from([0x44 ^ (1 << k) for k in range(8)] + [0x00]))
+    b = bytearray(raw)
+    b[pos + 2] = kind
+    d = read_flipped(bytes(b), [], tmp_path / "type.ulg", good)
+    assert d is not None
+    new = [w for w in d.log_info["warnings"] if w not in good.log_info["warnings"]]
+    assert any(f"data message of {topic}" in w and f"{pos}" in w for w in new), new
+
+
+@needs_data
+@pytest.mark.parametrize("k", range(len("timestamp_sample")))
+def test_flips_in_sensor_accel_timestamp_sample_name_are_exact_or_warned(intact, tmp_path, k):
+    """Leftover: 'timestamp_sample' -> 'timestamp[sample' (pyulog reads '[' as an array) left
+    sensor_accel timed by its log time: the selected IMU's temperature, interpolated from it,
+    moved by 1.3e-4 °C without a word. Every single-bit flip of the name is exact or warned."""
+    raw, good = intact["sample_log_small.ulg"]
+    at = raw.find(b"timestamp_sample", raw.find(b"sensor_accel:")) + k
+    for bit in range(8):
+        read_flipped(raw, [(at, bit)], tmp_path / "ts.ulg", good)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, SHARED_DATA, assert_one_line_error, run_cli
+from conftest import ROOT, SHARED_DATA, assert_one_line_error, run_here
 
 from imucal.io.load import load_imu
 from imucal.session import schema as ss
@@ -45,7 +45,7 @@ def test_every_sample_log_opens_with_rosbags(path):
 
 def test_ros_imu_channel_equals_the_si_data(tmp_path):
     out = tmp_path / "six.mcap"
-    run_cli("simulate", "six-position", "-o", out, "--samples-per-pose", "150", "--seed", "2",
+    run_here("simulate", "six-position", "-o", out, "--samples-per-pose", "150", "--seed", "2",
             "--ros-imu")
     data = load_imu(out)
     msgs = _any_reader_messages(out)
@@ -73,12 +73,12 @@ def test_ros_imu_channel_equals_the_si_data(tmp_path):
 
 def test_kalibr_yaml_names_the_ros_topic(tmp_path):
     out = tmp_path / "still.mcap"
-    run_cli("simulate", "static", "-o", out, "--duration", "40", "--ros-imu")
-    run_cli("drift", out, "--kalibr", tmp_path / "imu.yaml")
+    run_here("simulate", "static", "-o", out, "--duration", "40", "--ros-imu")
+    run_here("drift", out, "--kalibr", tmp_path / "imu.yaml")
     assert "rostopic: /imu/data" in (tmp_path / "imu.yaml").read_text()
     plain = tmp_path / "plain.mcap"
-    run_cli("simulate", "static", "-o", plain, "--duration", "40")
-    run_cli("drift", plain, "--kalibr", tmp_path / "imu2.yaml")
+    run_here("simulate", "static", "-o", plain, "--duration", "40")
+    run_here("drift", plain, "--kalibr", tmp_path / "imu2.yaml")
     text = (tmp_path / "imu2.yaml").read_text()
     assert "rostopic: /imu/data" in text and "--ros-imu" in text and "/imu/raw" not in text
 
@@ -112,7 +112,7 @@ def test_pose_cdr_round_trip_and_legacy_json(tmp_path):
         w.finish()
     s = read_session(path)
     assert s.samples == 10 and s.poses == [Pose(0, 1, 8, "z up")]
-    run_cli("repair", path, "-o", tmp_path / "new.mcap")  # rewritten: ROS tools open it
+    run_here("repair", path, "-o", tmp_path / "new.mcap")  # rewritten: ROS tools open it
     msgs = _any_reader_messages(tmp_path / "new.mcap")
     assert len(msgs["/imu/raw"]) == 10 and msgs["/imucal/poses"][0].label == "z up"
 
@@ -281,16 +281,16 @@ def test_log_attitude_reference_agrees_with_gravity(name):
 @needs_data
 def test_fuse_on_a_log_against_its_ekf(tmp_path):
     path = FLIGHT / "sample_logging_tagged_and_default_params.ulg"
-    out = json.loads(run_cli("fuse", path, "--method", "complementary", "--gain", "0.98",
+    out = json.loads(run_here("fuse", path, "--method", "complementary", "--gain", "0.98",
                              "--reference", "log", "--json").stdout)
     assert out["samples"] == 2028 and out["inclination_rmse_deg"] < 1.0
-    sweep = json.loads(run_cli("sweep", path, "--gains", "0.5,0.9,0.98", "--reference", "log",
+    sweep = json.loads(run_here("sweep", path, "--gains", "0.5,0.9,0.98", "--reference", "log",
                                "--json").stdout)
     assert max(sweep["inclination_rmse_deg"]) < 2.0
     csv = tmp_path / "log.csv"
-    run_cli("export", path, "-o", csv)
+    run_here("export", path, "-o", csv)
     assert len(csv.read_text().splitlines()) == 2029
-    proc = run_cli("fuse", ROOT / "sample_logs" / "flight.mcap", "--reference", "log",
+    proc = run_here("fuse", ROOT / "sample_logs" / "flight.mcap", "--reference", "log",
                    check=False)
     assert_one_line_error(proc, "--reference log")
 
@@ -299,13 +299,13 @@ def test_fuse_on_a_log_against_its_ekf(tmp_path):
 def test_every_command_reads_a_log(tmp_path):
     ulg = FLIGHT / "sample_logging_tagged_and_default_params.ulg"
     appended = FLIGHT / "sample_appended_multiple.ulg"
-    drift = json.loads(run_cli("drift", appended, "--json").stdout)
+    drift = json.loads(run_here("drift", appended, "--json").stdout)
     assert drift["samples"] == 2373 and len(drift["gyro"]["mean"]) == 3
-    info = json.loads(run_cli("info", FLIGHT / "test.BIN", "--json").stdout)
+    info = json.loads(run_here("info", FLIGHT / "test.BIN", "--json").stdout)
     assert info["samples"] == 45 and info["log"]["attitude"] == "ATT"
     assert [(s["names"], s["samples"]) for s in info["log"]["sources"]] == \
         [(["IMU"], 45), (["IMU2"], 45)]
-    run_cli("report", ulg, "-o", tmp_path / "r.html", "--reference", "log")
+    run_here("report", ulg, "-o", tmp_path / "r.html", "--reference", "log")
     assert "attitude" in (tmp_path / "r.html").read_text().lower()
 
 
@@ -314,34 +314,34 @@ def test_damaged_logs(tmp_path):
     raw = (FLIGHT / "sample_log_small.ulg").read_bytes()
     cut = tmp_path / "cut.ulg"
     cut.write_bytes(raw[: len(raw) * 6 // 10])
-    proc = run_cli("info", cut, "--json")
+    proc = run_here("info", cut, "--json")
     out = json.loads(proc.stdout)
     assert 0 < out["samples"] < 1298 and out["truncated"] and "cut short" in proc.stderr
     bad = bytearray(raw)
     mid = len(raw) // 2
     bad[mid : mid + 5000] = np.random.default_rng(1).integers(0, 256, 5000, np.uint8).tobytes()
     (tmp_path / "bad.ulg").write_bytes(bytes(bad))
-    out = json.loads(run_cli("info", tmp_path / "bad.ulg", "--json").stdout)
+    out = json.loads(run_here("info", tmp_path / "bad.ulg", "--json").stdout)
     assert 0 < out["samples"] < 1298 and out["truncated"]
     head = tmp_path / "head.ulg"
     head.write_bytes(raw[:3000])
-    assert_one_line_error(run_cli("info", head, check=False), "no IMU data", "it holds")
+    assert_one_line_error(run_here("info", head, check=False), "no IMU data", "it holds")
     junk = tmp_path / "junk.ulg"
     junk.write_bytes(b"ULog\x01\x12\x35" + b"\xff" * 100)
-    assert_one_line_error(run_cli("fuse", junk, check=False), "junk.ulg")
+    assert_one_line_error(run_here("fuse", junk, check=False), "junk.ulg")
 
     df = (FLIGHT / "test.BIN").read_bytes()
     bad = bytearray(df)
     bad[30000:31000] = np.random.default_rng(2).integers(0, 256, 1000, np.uint8).tobytes()
     (tmp_path / "bad.BIN").write_bytes(bytes(bad))
-    proc = run_cli("info", tmp_path / "bad.BIN", "--json")
+    proc = run_here("info", tmp_path / "bad.BIN", "--json")
     out = json.loads(proc.stdout)  # stdout stays one JSON object: pymavlink's chatter is caught
     assert 0 < out["samples"] <= 45 and "damaged" in proc.stderr and "bad header" not in proc.stderr
     first_imu = df.find(b"\xa3\x95" + bytes([_type_id(FLIGHT / "test.BIN", "IMU")]), 2000)
     (tmp_path / "noimu.BIN").write_bytes(df[:first_imu])
-    assert_one_line_error(run_cli("drift", tmp_path / "noimu.BIN", check=False),
+    assert_one_line_error(run_here("drift", tmp_path / "noimu.BIN", check=False),
                           "no IMU data", "PARM")
-    assert_one_line_error(run_cli("info", FLIGHT / "test.BIN", "--imu", "5", check=False),
+    assert_one_line_error(run_here("info", FLIGHT / "test.BIN", "--imu", "5", check=False),
                           "--imu 5", "IMU2")
 
 
@@ -423,14 +423,14 @@ def test_ros2_bag_orientation_is_the_log_reference(tmp_path):
                orientation=q_wxyz[:, [1, 2, 3, 0]])
     data = read_log(tmp_path / "bag")
     assert np.allclose(data.log_reference_q, q_wxyz, atol=1e-12)
-    out = json.loads(run_cli("fuse", tmp_path / "bag", "--method", "accel", "--reference",
+    out = json.loads(run_here("fuse", tmp_path / "bag", "--method", "accel", "--reference",
                              "log", "--json").stdout)
     assert out["inclination_rmse_deg"] < 1e-6  # the accelerometer's tilt is the orientation
 
 
 def test_session_ros_imu_topic_reads_like_a_bag(tmp_path):
     out = tmp_path / "s.mcap"
-    run_cli("simulate", "static", "-o", out, "--duration", "5", "--ros-imu")
+    run_here("simulate", "static", "-o", out, "--duration", "5", "--ros-imu")
     native = load_imu(out)
     from imucal.logs.common import SourceSelection
 
@@ -445,7 +445,7 @@ def test_import_a_ulog_and_a_dataflash_log(tmp_path):
 
     ulg = FLIGHT / "sample_logging_tagged_and_default_params.ulg"
     out = tmp_path / "imported.mcap"
-    res = json.loads(run_cli("import", ulg, "-o", out, "--ros-imu", "--json").stdout)
+    res = json.loads(run_here("import", ulg, "-o", out, "--ros-imu", "--json").stdout)
     log = read_log(ulg)
     sess = load_imu(out)
     assert sess.n == log.n == 2028 == res["samples"]
@@ -460,19 +460,19 @@ def test_import_a_ulog_and_a_dataflash_log(tmp_path):
     assert "(x, −y, −z)" in meta["frame"] and s.config.source == "import:PX4 ULog"
     msgs = _any_reader_messages(out)  # ROS tools open the imported session
     assert len(msgs["/imu/data"]) == 2028
-    imu = json.loads(run_cli("info", out, "--json").stdout)
+    imu = json.loads(run_here("info", out, "--json").stdout)
     assert imu["imported"]["file"] == ulg.name
 
     bin_out = tmp_path / "bin.mcap"
-    run_cli("import", FLIGHT / "test.BIN", "-o", bin_out, "--imu", "1")
+    run_here("import", FLIGHT / "test.BIN", "-o", bin_out, "--imu", "1")
     b = load_imu(bin_out)
     src = read_log(FLIGHT / "test.BIN", SourceSelection(imu=1))
     assert b.n == 45 and np.allclose(b.temp, src.temp, atol=1 / 340)  # °C in TEMP_OUT counts
     assert read_session(bin_out).metadata["imucal.import"]["source"].endswith("IMU2[1]")
     no_temp = tmp_path / "appended.mcap"
-    run_cli("import", FLIGHT / "sample_appended_multiple.ulg", "-o", no_temp)
+    run_here("import", FLIGHT / "sample_appended_multiple.ulg", "-o", no_temp)
     assert load_imu(no_temp).temp is None  # the log had none: not invented
-    assert_one_line_error(run_cli("import", ROOT / "sample_logs" / "static.mcap", "-o",
+    assert_one_line_error(run_here("import", ROOT / "sample_logs" / "static.mcap", "-o",
                                   tmp_path / "x.mcap", check=False), "not a flight log")
 
 
@@ -659,7 +659,7 @@ def test_dataflash_raw_and_batch_sampler(tmp_path):
 
 def test_capture_writes_the_ros_imu_channel(tmp_path):
     out = tmp_path / "cap.mcap"
-    run_cli("capture", "--source", "sim", "--scenario", "static", "--duration", "2", "--speed",
+    run_here("capture", "--source", "sim", "--scenario", "static", "--duration", "2", "--speed",
             "20", "--ros-imu", "-o", out)
     s = read_session(out)
     chans = {c["topic"]: c["messages"] for c in s.channels}
@@ -690,7 +690,7 @@ def test_export_in_the_log_frame_and_its_attitude(tmp_path):
     import pandas as pd
 
     path = FLIGHT / "sample_appended_multiple.ulg"
-    run_cli("export", path, "-o", tmp_path / "frd.csv", "--frame", "log", "--reference",
+    run_here("export", path, "-o", tmp_path / "frd.csv", "--frame", "log", "--reference",
             tmp_path / "att.csv")
     df = pd.read_csv(tmp_path / "frd.csv")
     d = _pyulog(path, "sensor_combined")
@@ -699,7 +699,7 @@ def test_export_in_the_log_frame_and_its_attitude(tmp_path):
     assert np.allclose(df["gy_frd"], d["gyro_rad[1]"], rtol=1e-7, atol=1e-12)
     att = pd.read_csv(tmp_path / "att.csv")
     assert list(att.columns) == ["t", "qw", "qx", "qy", "qz"] and len(att) > 2000
-    assert_one_line_error(run_cli("export", ROOT / "sample_logs" / "static.mcap", "-o",
+    assert_one_line_error(run_here("export", ROOT / "sample_logs" / "static.mcap", "-o",
                                   tmp_path / "x.csv", "--frame", "log", check=False), "--frame log")
 
 

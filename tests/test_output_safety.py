@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT, assert_one_line_error, run_cli
+from conftest import ROOT, assert_one_line_error, run_here
 
 SAMPLES = ROOT / "sample_logs"
 
@@ -44,7 +44,7 @@ def test_a_csv_recording_is_never_written_over(tmp_path, args):
     command, source, option = args
     target = tmp_path / "rec.csv"
     before = _foreign_samples_csv(target)
-    proc = run_cli(command, source, option, target, check=False)
+    proc = run_here(command, source, option, target, check=False)
     assert_one_line_error(proc, f"{option} {target}", "IMU samples", "imucal did not write",
                           "a recording", "another output name")
     assert proc.returncode == 2 and target.read_bytes() == before
@@ -56,7 +56,7 @@ def test_a_foreign_reference_is_never_written_over(tmp_path):
     for args in (("fuse", SAMPLES / "flight.mcap", "-o", truth),
                  ("export", SAMPLES / "flight.mcap", "-o", tmp_path / "x.csv",
                   "--reference", truth)):
-        proc = run_cli(*args, check=False)
+        proc = run_here(*args, check=False)
         assert_one_line_error(proc, str(truth), "attitudes", "imucal did not write",
                               "a recording")
         assert truth.read_bytes() == before and not (tmp_path / "x.csv").exists()
@@ -67,20 +67,20 @@ def test_rerunning_a_command_replaces_its_own_csv_but_not_another_kind(tmp_path)
     samples, ref, att, table = (tmp_path / n for n in ("f.csv", "f.ref.csv", "att.csv",
                                                        "table.csv"))
     for _ in range(2):  # the second run replaces the first one's files
-        run_cli("export", flight, "-o", samples, "--reference", ref)
-        run_cli("fuse", flight, "-o", att)
-        run_cli("report", SAMPLES / "static.mcap", "-o", table)  # no attitude columns
+        run_here("export", flight, "-o", samples, "--reference", ref)
+        run_here("fuse", flight, "-o", att)
+        run_here("report", SAMPLES / "static.mcap", "-o", table)  # no attitude columns
     first = samples.read_bytes()
-    run_cli("export", flight, "-o", samples, "--calibration", _identity_cal(tmp_path))
+    run_here("export", flight, "-o", samples, "--calibration", _identity_cal(tmp_path))
     assert samples.read_bytes() == first  # replaced (by the same numbers)
-    run_cli("export", flight, "-o", table)  # a per-sample table is IMU samples too
-    run_cli("fuse", flight, "-o", ref)  # an attitude CSV over an exported reference
+    run_here("export", flight, "-o", table)  # a per-sample table is IMU samples too
+    run_here("fuse", flight, "-o", ref)  # an attitude CSV over an exported reference
     for args, target, kind in ((("fuse", flight, "-o", samples), samples, "IMU samples"),
                                (("report", flight, "-o", att), att, "attitudes"),
                                (("report", flight, "-o", tmp_path / "r.html", "--summary",
                                  samples), samples, "IMU samples")):
         before = target.read_bytes()
-        proc = run_cli(*args, check=False)
+        proc = run_here(*args, check=False)
         assert_one_line_error(proc, str(target), kind, "writes", "another output name")
         assert target.read_bytes() == before
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, run_cli
+from conftest import SHARED_DATA, run_here
 
 from imucal.analysis.drift import STILL_FACTOR, drift, motion_warning
 from imucal.analysis.fuse import fuse, inclination_rmse_deg
@@ -40,7 +40,7 @@ def test_vqf_removes_the_preflight_bias_and_warns_at_its_limit(flight_session):
 
 
 def test_fuse_json_carries_the_methods_warnings(flight_session):
-    proc = run_cli("fuse", flight_session, "--method", "vqf", "--json")
+    proc = run_here("fuse", flight_session, "--method", "vqf", "--json")
     obj = json.loads(proc.stdout)
     assert obj["warnings"] == [] and obj["inclination_rmse_deg"] < 4.0
     assert math.degrees(max(abs(x) for x in obj["gyro_bias_estimate"])) > VQF_BIAS_CLIP_DPS
@@ -58,7 +58,7 @@ def test_drift_warns_a_session_moving_throughout(flight_session):
     d = load_imu(flight_session)
     w = drift(d).warnings
     assert any("sensor moved" in x for x in w), w
-    proc = run_cli("drift", ROOT_SAMPLES / "flight.mcap", "--json")
+    proc = run_here("drift", ROOT_SAMPLES / "flight.mcap", "--json")
     assert any("sensor moved" in x for x in json.loads(proc.stdout)["warnings"])
 
 
@@ -121,15 +121,15 @@ def test_preflight_json_has_the_warnings_stderr_gives(tmp_path):
     """docs/conventions.md §3: calibrate's --json always has "warnings", what stderr said."""
     ground = tmp_path / "ground.mcap"
     simulate(SimSettings(scenario="preflight", seed=2, duration_s=20.0)).write(ground)
-    proc = run_cli("calibrate", ground, "--method", "preflight", "--latitude", "50.45",
+    proc = run_here("calibrate", ground, "--method", "preflight", "--latitude", "50.45",
                    "--json")
     obj = json.loads(proc.stdout)
     assert "no --calibration given" in proc.stderr
     assert len(obj["warnings"]) == 1 and obj["warnings"][0].startswith("no --calibration given")
     assert "horizontal Earth rate" in obj["preflight"]["notes"][0]  # a note, not a warning
     cal = tmp_path / "cal.json"
-    run_cli("calibrate", ROOT_SAMPLES / "six_position.mcap", "-o", cal)
-    proc = run_cli("calibrate", ground, "--method", "preflight", "--calibration", cal, "--json")
+    run_here("calibrate", ROOT_SAMPLES / "six_position.mcap", "-o", cal)
+    proc = run_here("calibrate", ground, "--method", "preflight", "--calibration", cal, "--json")
     assert json.loads(proc.stdout)["warnings"] == [] and "warning" not in proc.stderr
 
 
@@ -145,11 +145,11 @@ def test_simulate_and_demo_refuse_a_negative_seed(tmp_path):
     from conftest import assert_one_line_error
 
     out = tmp_path / "neg.mcap"
-    assert_one_line_error(run_cli("simulate", "static", "--duration", "5", "--seed", "-1",
+    assert_one_line_error(run_here("simulate", "static", "--duration", "5", "--seed", "-1",
                                   "-o", out, check=False), "seed", "non-negative")
     assert not out.exists()
     demo = tmp_path / "demo"
-    proc = run_cli("demo", "--seed", "-1", "-o", demo, check=False)
+    proc = run_here("demo", "--seed", "-1", "-o", demo, check=False)
     assert_one_line_error(proc, "seed", "non-negative")
     assert not demo.exists()
 
@@ -160,32 +160,32 @@ def test_a_reference_covering_part_of_the_session_is_warned(tmp_path, flight_ses
     from conftest import assert_one_line_error
 
     csv, ref = tmp_path / "f.csv", tmp_path / "ref.csv"
-    run_cli("export", flight_session, "-o", csv, "--reference", ref)
+    run_here("export", flight_session, "-o", csv, "--reference", ref)
     lines = ref.read_text().splitlines()
     n = len(lines) - 1
     part = tmp_path / "ref10.csv"
     part.write_text("\n".join(lines[: 1 + n // 10]) + "\n")
     # the quaternion filter: the complementary filter's own warning (the flight's attitudes
     # are beyond its small-angle form's) is not this test's
-    proc = run_cli("fuse", csv, "--method", "quaternion", "--reference", part, "--json")
+    proc = run_here("fuse", csv, "--method", "quaternion", "--reference", part, "--json")
     w = json.loads(proc.stdout)["warnings"]
     assert len(w) == 1 and "covers 10.0 % of the session" in w[0], w
     assert "covers 10.0 %" in proc.stderr
-    assert json.loads(run_cli("fuse", csv, "--method", "quaternion", "--reference", ref,
+    assert json.loads(run_here("fuse", csv, "--method", "quaternion", "--reference", ref,
                               "--json").stdout)["warnings"] == []
-    proc = run_cli("report", csv, "--reference", part, "-o", tmp_path / "r.html")
+    proc = run_here("report", csv, "--reference", part, "-o", tmp_path / "r.html")
     assert "covers 10.0 %" in proc.stderr
     late = tmp_path / "late.csv"  # the times in ms: past the session's end
     rows = [lines[0]] + [",".join([str(float(r.split(",")[0]) * 1000 + 1e5), *r.split(",")[1:]])
                          for r in lines[1:]]
     late.write_text("\n".join(rows) + "\n")
-    assert_one_line_error(run_cli("fuse", csv, "--reference", late, check=False),
+    assert_one_line_error(run_here("fuse", csv, "--reference", late, check=False),
                           "t must be in seconds", "milliseconds")
     past = tmp_path / "past.csv"  # in seconds, but after the session's end
     rows = [lines[0]] + [",".join([str(float(r.split(",")[0]) + 1e5), *r.split(",")[1:]])
                          for r in lines[1:]]
     past.write_text("\n".join(rows) + "\n")
-    assert_one_line_error(run_cli("fuse", csv, "--reference", past, check=False),
+    assert_one_line_error(run_here("fuse", csv, "--reference", past, check=False),
                           "no sample of the session", "seconds")
 
 
@@ -225,15 +225,15 @@ def test_a_csv_with_time_in_milliseconds_is_refused(tmp_path, flight_session):
     from conftest import assert_one_line_error
 
     csv = tmp_path / "f.csv"
-    run_cli("export", flight_session, "-o", csv)
+    run_here("export", flight_session, "-o", csv)
     lines = csv.read_text().splitlines()
     ms = tmp_path / "ms.csv"
     ms.write_text("\n".join([lines[0]] + [",".join([repr(float(r.split(",")[0]) * 1000),
                                                     *r.split(",")[1:]]) for r in lines[1:]]))
     for cmd in ("info", "drift", "fuse"):
-        assert_one_line_error(run_cli(cmd, ms, check=False), "seconds", "milliseconds",
+        assert_one_line_error(run_here(cmd, ms, check=False), "seconds", "milliseconds",
                               "divide it by 1000")
-    assert json.loads(run_cli("info", csv, "--json").stdout)["rate_hz"] > 100
+    assert json.loads(run_here("info", csv, "--json").stdout)["rate_hz"] > 100
 
 
 def test_another_boards_calibration_is_warned(tmp_path):
@@ -247,14 +247,14 @@ def test_another_boards_calibration_is_warned(tmp_path):
     mp = tmp_path / "mp4.mcap"
     simulate(SimSettings(scenario="multi-position", seed=4, poses=26,
                          samples_per_pose=400)).write(mp)
-    run_cli("calibrate", mp, "-o", own)
-    run_cli("calibrate", ROOT_SAMPLES / "multi_position.mcap", "-o", other)
+    run_here("calibrate", mp, "-o", own)
+    run_here("calibrate", ROOT_SAMPLES / "multi_position.mcap", "-o", other)
     for method in ("complementary", "vqf", "smoother"):
-        ok = json.loads(run_cli("fuse", flight, "--method", method, "--calibration", own,
+        ok = json.loads(run_here("fuse", flight, "--method", method, "--calibration", own,
                                 "--json").stdout)
         # (the complementary filter's small-angle warning on a flight is not this test's)
         assert [x for x in ok["warnings"] if "outside what" not in x] == [], (method, ok)
-        proc = run_cli("fuse", flight, "--method", method, "--calibration", other, "--json")
+        proc = run_here("fuse", flight, "--method", method, "--calibration", other, "--json")
         w = [x for x in json.loads(proc.stdout)["warnings"] if "outside what" not in x]
         assert len(w) == 1 and "another board's" in w[0] and "10.3 deg/s" in w[0], (method, w)
         assert "another board's" in proc.stderr

@@ -4,6 +4,7 @@ the coverage warning a reference CSV gets (tester's F9 and F1)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -82,3 +83,37 @@ def test_damaged_session_truth_gets_the_coverage_warning(flight, tmp_path):
     assert lost and "inclination RMSE is over that part only" in lost[0], out["warnings"]
     code, out, err = fuse_json(flight)
     assert code == 0 and not any("covers" in w for w in out["warnings"])
+
+
+def test_reference_on_the_csv_inputs_own_clock(tmp_path):
+    """Session 4, T9: a CSV whose t starts at 10.245 s is read from its first sample, and a
+    reference on the same clock was compared 10 s out of phase (41.1° for offline VQF on the
+    shipped flight's last 20 s, 2.23° in phase), with only a coverage note. Now read on the
+    input's clock when its t range overlaps that clock's more than the re-zeroed one; a
+    reference in seconds from the first sample still reads as before."""
+    from conftest import run_here
+
+    from imucal.io.imu_csv import write_imu_csv
+
+    data = load_imu(Path(__file__).resolve().parents[1] / "sample_logs" / "flight.mcap")
+    k = 2048  # the tester's cut (the first 2048 samples): t = 10.245 … 30.0 s
+    late = tmp_path / "late.csv"
+    write_imu_csv(late, dataclasses.replace(
+        data, t=data.t[k:], accel=data.accel[k:], gyro=data.gyro[k:], temp=data.temp[k:]))
+    same_clock, from_zero = tmp_path / "ref_clock.csv", tmp_path / "ref_zero.csv"
+    write_reference_csv(same_clock, data.t[k:], data.truth_q[k:])
+    write_reference_csv(from_zero, data.t[k:] - data.t[k], data.truth_q[k:])
+    scores = []
+    for ref in (same_clock, from_zero):
+        r = run_here("fuse", str(late), "--reference", str(ref), "--method", "vqf-offline",
+                     "--json")
+        out = json.loads(r.stdout)
+        assert not any("covers" in w for w in out["warnings"]), out["warnings"]
+        scores.append(out["inclination_rmse_deg"])
+    assert scores[0] == pytest.approx(scores[1], abs=1e-3)  # t written to the µs
+    assert scores[0] < 3.0, scores  # offline VQF against truth, in phase (was 41.1°)
+    # a reference on neither clock: refused, naming both
+    off = tmp_path / "ref_off.csv"
+    write_reference_csv(off, data.t[k:] + 1000.0, data.truth_q[k:])
+    r = run_here("fuse", str(late), "--reference", str(off), check=False)
+    assert r.returncode == 2 and "input's own clock (t = 10.2453" in r.stderr, r.stderr

@@ -10,7 +10,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_cli
+from conftest import ROOT, run_here
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 IN_CI = bool(os.environ.get("IMUCAL_CI"))
@@ -24,7 +24,7 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    return out, run_cli("demo", "-o", out)
+    return out, run_here("demo", "-o", out)
 
 
 def test_demo_writes_everything(demo):  # its time: bench/bench_startup.py (not a timed test)
@@ -104,11 +104,11 @@ def test_report_command_per_session(tmp_path):
                          ("static", "Allan deviation and noise parameters"),
                          ("flight", "Gain sweep (complementary)")):
         out = tmp_path / f"{name}.html"
-        run_cli("report", logs / f"{name}.mcap", "-o", out, "--summary", tmp_path / "s.csv")
+        run_here("report", logs / f"{name}.mcap", "-o", out, "--summary", tmp_path / "s.csv")
         html = out.read_text()
         assert f"<h2>{expect}</h2>" in html and "<h2>Raw time series</h2>" in html
     csv = tmp_path / "flight.csv"
-    run_cli("report", logs / "flight.mcap", "-o", csv, "--method", "quaternion")
+    run_here("report", logs / "flight.mcap", "-o", csv, "--method", "quaternion")
     assert csv.read_text().splitlines()[0].endswith("roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz")
 
 
@@ -117,7 +117,7 @@ def test_user_text_is_escaped(tmp_path):
     rows = "\n".join(f"{i * 0.01:.2f},0,0,9.81,0,0,0" for i in range(500))
     evil.write_text("t,ax,ay,az,gx,gy,gz\n" + rows + "\n")
     out = tmp_path / "r.html"
-    run_cli("report", evil, "-o", out)
+    run_here("report", evil, "-o", out)
     html = out.read_text()
     assert "<script>alert" not in html and "&lt;script&gt;alert(1)&lt;!--" in html
 
@@ -129,15 +129,15 @@ def test_report_shows_an_attitude_csv_from_fuse(tmp_path, flight_session):
     from imucal.io.imu_csv import read_reference_csv
 
     att = tmp_path / "att.csv"
-    run_cli("fuse", flight_session, "--method", "complementary", "-o", att)
+    run_here("fuse", flight_session, "--method", "complementary", "-o", att)
     out = tmp_path / "r.csv"
-    run_cli("report", flight_session, "--attitude", att, "-o", out)
+    run_here("report", flight_session, "--attitude", att, "-o", out)
     _, q_att = read_attitude_csv(att)
     _, q_rep = read_reference_csv(out)
     assert np.allclose(q_rep, q_att, atol=1e-6)  # t is written to the µs: slerp between
     short = tmp_path / "short.csv"
     short.write_text("\n".join(att.read_text().splitlines()[:50]) + "\n")
-    proc = run_cli("report", flight_session, "--attitude", short, "-o", out, check=False)
+    proc = run_here("report", flight_session, "--attitude", short, "-o", out, check=False)
     assert proc.returncode == 2 and "do not cover" in proc.stderr
 
 
@@ -161,3 +161,22 @@ def test_report_decodes_the_session_once(tmp_path, monkeypatch, multi_session):
     result = CliRunner().invoke(app, ["report", str(multi_session), "-o", str(out)])
     assert result.exit_code == 0, result.output
     assert len(calls) == 1 and out.exists()
+
+
+@pytest.mark.parametrize("name", ["static", "flight", "multi_position"])
+def test_table_only_writes_the_same_table(tmp_path, name):
+    """report -o x.csv without --summary analyses only what the per-sample table shows (no
+    drift, temperature model or sweep): the same bytes as the table of the whole analysis."""
+    from imucal.analysis.report_plan import analyse
+    from imucal.io.load import load_imu
+    from imucal.report.session_report import write_csv
+
+    raw = load_imu(ROOT / "sample_logs" / f"{name}.mcap")
+    whole = analyse(raw, q_true=raw.truth_q)
+    table = analyse(raw, q_true=raw.truth_q, table_only=True)
+    assert table.drift is None and table.tempcal is None and table.sweep is None
+    assert (whole.drift is not None) == (name != "flight")  # what the table did without
+    assert bool(whole.fused) == (name == "flight") and bool(table.fused) == bool(whole.fused)
+    write_csv(tmp_path / "whole.csv", whole)
+    write_csv(tmp_path / "table.csv", table)
+    assert (tmp_path / "table.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_cli
+from conftest import ROOT, run_here
 
 from imucal.session.reader import read_session
 
@@ -26,7 +26,7 @@ def test_sample_log_is_reproducible(tmp_path, command):
     i = args.index("-o")
     shipped = ROOT / args[i + 1]
     args[i + 1] = str(tmp_path / "again.mcap")
-    run_cli(*args)
+    run_here(*args)
     a, b = read_session(shipped), read_session(tmp_path / "again.mcap")
     assert a.samples > 1000 and not a.truncated and a.truth is not None
     assert np.array_equal(a.raw, b.raw) and np.array_equal(a.counter, b.counter)

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, assert_one_line_error, make_session, run_cli
+from conftest import SHARED_DATA, assert_one_line_error, make_session, run_here
 
 from imucal.algo.temperature_model import (
     TemperatureFitSettings,
@@ -63,7 +63,7 @@ def static_cal(tmp_path_factory):
 def exported(warm, static_cal, tmp_path_factory):
     out = tmp_path_factory.mktemp("exp")
     paths = {"cal": out / "cal.json", "ap": out / "tcal.parm", "px4": out / "thermal.params"}
-    proc = run_cli("tempcal", warm, "--calibration", static_cal, "-o", paths["cal"],
+    proc = run_here("tempcal", warm, "--calibration", static_cal, "-o", paths["cal"],
                    "--ardupilot", paths["ap"], "--px4", paths["px4"], "--px4-accel-id", "2490378",
                    "--px4-gyro-id", "2490379")
     return paths, proc
@@ -200,14 +200,14 @@ def test_export_reproduces_imucal_correction(exported, warm, firmware):
 
 
 def test_export_needs_a_cubic_at_most(warm, tmp_path):
-    proc = run_cli("tempcal", warm, "--order", "4", "--ardupilot", tmp_path / "a.parm",
+    proc = run_here("tempcal", warm, "--order", "4", "--ardupilot", tmp_path / "a.parm",
                    check=False)
     assert_one_line_error(proc, "cubic", "--order 3")
     assert not (tmp_path / "a.parm").exists()
 
 
 def test_tempcal_alone_json_and_files(warm, tmp_path):
-    proc = run_cli("tempcal", warm, "-o", tmp_path / "t.json", "--json",
+    proc = run_here("tempcal", warm, "-o", tmp_path / "t.json", "--json",
                    "--ardupilot", tmp_path / "t.parm")
     obj = json.loads(proc.stdout)
     assert obj["format"] == "imucal-calibration/2"
@@ -230,7 +230,7 @@ def test_json_warnings_name_a_damaged_input_then_the_fit(warm, tmp_path):
     cut = tmp_path / "cut.mcap"
     raw = warm.read_bytes()
     cut.write_bytes(raw[: len(raw) * 3 // 4])
-    proc = run_cli("tempcal", cut, "-o", tmp_path / "t.json", "--json")
+    proc = run_here("tempcal", cut, "-o", tmp_path / "t.json", "--json")
     obj = json.loads(proc.stdout)
     assert "cut short" in obj["warnings"][0] and "imucal repair" in obj["warnings"][0]
     assert obj["warnings"][0] in proc.stderr
@@ -245,7 +245,7 @@ def test_json_warnings_name_a_damaged_input_then_the_fit(warm, tmp_path):
 def test_export_calibration_writes_corrected_samples(exported, held_out, tmp_path):
     paths, _ = exported
     out = tmp_path / "corrected.csv"
-    proc = run_cli("export", held_out, "--calibration", paths["cal"], "-o", out)
+    proc = run_here("export", held_out, "--calibration", paths["cal"], "-o", out)
     assert "valid range" not in proc.stderr
     got = read_imu_csv(out)
     want = apply_calibration(load_imu(held_out), read_calibration(paths["cal"]))
@@ -259,7 +259,7 @@ def test_outside_the_valid_range_is_clamped_with_a_warning(exported, sim_dir):
     paths, _ = exported
     hot = make_session(sim_dir, "hot", scenario="warm-up", seed=21, duration_s=120.0,
                        noise=DATASHEET, warmup=WarmupSettings(start_c=40.0, end_c=60.0, run=2))
-    proc = run_cli("drift", hot, "--calibration", paths["cal"], "--json")
+    proc = run_here("drift", hot, "--calibration", paths["cal"], "--json")
     json.loads(proc.stdout)  # stdout stays one JSON object
     assert "outside the temperature model's valid range" in proc.stderr
     cal = read_calibration(paths["cal"])
@@ -282,19 +282,19 @@ def test_bad_temperature_model_is_one_line(exported, warm, tmp_path):
     d["temperature_model"]["gyro"]["coefficients"] = [[1, 2], [3]]
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(d))
-    assert_one_line_error(run_cli("drift", warm, "--calibration", bad, check=False),
+    assert_one_line_error(run_here("drift", warm, "--calibration", bad, check=False),
                           "coefficients")
     d = json.loads(paths["cal"].read_text())
     del d["reference_temperature_c"], d["temperature_c"]
     bad.write_text(json.dumps(d))
-    assert_one_line_error(run_cli("export", warm, "--calibration", bad, "-o",
+    assert_one_line_error(run_here("export", warm, "--calibration", bad, "-o",
                                   tmp_path / "x.csv", check=False), "reference_temperature_c")
 
 
 # ------------------------------------------------------------------ refusals
 def test_refuses_a_small_span(sim_dir):
     still = make_session(sim_dir, "tc_still", scenario="static", seed=4, duration_s=60.0)
-    assert_one_line_error(run_cli("tempcal", still, check=False), "10 °C", "warm")
+    assert_one_line_error(run_here("tempcal", still, check=False), "10 °C", "warm")
 
 
 def test_refuses_no_temperature_channel(warm, tmp_path):
@@ -302,7 +302,7 @@ def test_refuses_no_temperature_channel(warm, tmp_path):
     d.temp = None
     p = tmp_path / "notemp.csv"
     write_imu_csv(p, d)
-    assert_one_line_error(run_cli("tempcal", p, check=False), "no temperature channel",
+    assert_one_line_error(run_here("tempcal", p, check=False), "no temperature channel",
                           "temp column")
 
 
@@ -310,17 +310,17 @@ def test_refuses_no_temperature_channel(warm, tmp_path):
 def test_flight_logs_are_inputs():
     """A PX4 log's sensor_accel temperature is read; this one barely warms: refused."""
     logs = SHARED_DATA / "flight_logs"
-    proc = run_cli("tempcal", logs / "sample_log_small.ulg", check=False)
+    proc = run_here("tempcal", logs / "sample_log_small.ulg", check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     last = proc.stderr.strip().splitlines()[-1]  # after the log's own damage warning
     assert last.startswith("imucal: error:") and "only 0.3 °C" in last and "10 °C" in last
-    assert_one_line_error(run_cli("tempcal", logs / "sample_appended_multiple.ulg",
+    assert_one_line_error(run_here("tempcal", logs / "sample_appended_multiple.ulg",
                                   check=False), "sensor_combined: it logs no temperature",
                           "--topic", "imucal info")
     # a source whose temperature field reads 0.0 throughout is worded as not logged, and the
     # advice is not the very source read (tester's F17)
     tagged = logs / "sample_logging_tagged_and_default_params.ulg"
-    proc = run_cli("tempcal", tagged, "--topic", "sensor_accel", "--imu", "0", check=False)
+    proc = run_here("tempcal", tagged, "--topic", "sensor_accel", "--imu", "0", check=False)
     last = proc.stderr.strip().splitlines()[-1]
     assert proc.returncode == 2 and "PX4: --topic sensor_accel" not in last, last
     assert "sensor_accel" in last and ("not logged" in last or "no temperature" in last), last
@@ -332,7 +332,7 @@ def test_refuses_motion(warm, tmp_path):
     d.accel[i] = d.accel[i][:, [2, 1, 0]]
     p = tmp_path / "moved.csv"
     write_imu_csv(p, d)
-    assert_one_line_error(run_cli("tempcal", p, check=False), "moved", "still")
+    assert_one_line_error(run_here("tempcal", p, check=False), "moved", "still")
 
 
 def test_a_knock_is_left_out(warm):
@@ -459,7 +459,7 @@ def test_guided_warm_up_stops_when_the_temperature_stalls(tmp_path):
 
 def test_capture_cli_guided_warm_up(tmp_path):
     out = tmp_path / "cap.mcap"
-    proc = run_cli("capture", "--source", "sim", "--scenario", "warm-up", "--guided",
+    proc = run_here("capture", "--source", "sim", "--scenario", "warm-up", "--guided",
                    "warm-up", "--duration", "40", "--speed", "50", "--target-span", "12",
                    "-o", out)
     assert "span" in proc.stdout and out.exists()
@@ -469,7 +469,7 @@ def test_capture_cli_guided_warm_up(tmp_path):
 def test_preflight_keeps_the_temperature_model(exported, held_out, tmp_path):
     paths, _ = exported
     out = tmp_path / "pre.json"
-    run_cli("calibrate", held_out, "--method", "preflight", "--calibration", paths["cal"],
+    run_here("calibrate", held_out, "--method", "preflight", "--calibration", paths["cal"],
             "-o", out)
     before, after = json.loads(paths["cal"].read_text()), json.loads(out.read_text())
     assert after["temperature_model"]["gyro"] == {
@@ -480,7 +480,7 @@ def test_preflight_keeps_the_temperature_model(exported, held_out, tmp_path):
 
 def test_report_of_a_warm_up_shows_the_temperature_model(held_out, tmp_path):
     out = tmp_path / "r.html"
-    run_cli("report", held_out, "-o", out, "--summary", tmp_path / "s.csv")
+    run_here("report", held_out, "-o", out, "--summary", tmp_path / "s.csv")
     html = out.read_text()
     assert "<h2>Temperature calibration</h2>" in html and "after correction" in html
     rows = (tmp_path / "s.csv").read_text()
@@ -521,7 +521,7 @@ def test_ardupilot_tclr_learning_records(tmp_path):
     log = tmp_path / "tcal.bin"
     _df_file(log, {"TCLR": (0x81, "QBBffffI", "TimeUS,I,SType,Temp,X,Y,Z,NSamp")}, recs)
     out = tmp_path / "c.json"
-    proc = run_cli("tempcal", log, "--tclr", "-o", out, "--ardupilot", tmp_path / "a.parm")
+    proc = run_here("tempcal", log, "--tclr", "-o", out, "--ardupilot", tmp_path / "a.parm")
     assert "TCLR" in proc.stdout + proc.stderr
     cal = read_calibration(out)
     lo, hi = cal.temperature.valid_range_c
@@ -536,5 +536,5 @@ def test_ardupilot_tclr_learning_records(tmp_path):
     plain = tmp_path / "plain.bin"
     _df_file(plain, {"ATT": (0x82, "QfffHH", "TimeUS,Roll,Pitch,Yaw,ErrRP,ErrYaw")},
              [("ATT", [1000, 0.0, 0.0, 0.0, 0, 0])])
-    assert_one_line_error(run_cli("tempcal", plain, "--tclr", check=False), "no TCLR records",
+    assert_one_line_error(run_here("tempcal", plain, "--tclr", check=False), "no TCLR records",
                           "drop --tclr")

@@ -21,6 +21,7 @@ from imucal.algo.attitude.complementary import (
 )
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
 from imucal.algo.attitude.offline_bias import (
+    first_rest,
     initial_bias,
     rest_from_steady,
     steady_samples,
@@ -28,7 +29,6 @@ from imucal.algo.attitude.offline_bias import (
 )
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
-    filter_blocks,
     run_quaternion_filter,
 )
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
@@ -63,16 +63,12 @@ class FuseResult:
     method: str
     q: np.ndarray
     bias: np.ndarray | None
-    """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one (the gyro
-    method's constant one: a read-only N×3 view of its 3 values)."""
+    """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one."""
     notes: list[str] = field(default_factory=list)
     bias_sigma: np.ndarray | None = None
     """1σ of the bias estimate (N×3), rad/s, when the method gives one."""
     warnings: list[str] = field(default_factory=list)
     """What makes the attitude doubtful (a bias estimate held at its limit …), worded."""
-    bias_rows: np.ndarray | None = None
-    """The samples ``bias`` and ``bias_sigma`` are given at (rows of theirs), when :func:`fuse`
-    was asked for those rows only; None: every sample."""
 
     def euler_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r, p, y = quat.to_euler(self.q)
@@ -93,7 +89,7 @@ class FuseResult:
         for a in range(0, n, quat.BLOCK):
             r, p, y = quat._to_euler(q[a:a + quat.BLOCK])
             dd = np.diff(y) if prev is None else np.diff(np.concatenate([[prev], y]))
-            ph = quat.unwrap_corrections(dd)
+            ph = _unwrap_corrections(dd)
             if prev is not None:
                 ph[0] += total  # the running sum goes on: the same additions as one cumsum
             total = np.cumsum(ph)[-1]
@@ -146,11 +142,7 @@ def _at_limit_warnings(method: str, bias: np.ndarray, limit_rad_s: float,
     1 %) for more than ``fraction`` of the samples or at the end: the true bias is larger than
     the method can follow, so its attitude drifts (an uncalibrated sensor: give
     --calibration)."""
-    bias = np.atleast_2d(bias)
-    at = np.empty(bias.shape, bool)  # a block at a time: no N×3 |bias| (issue 19 item 5)
-    for a in range(0, len(bias), quat.BLOCK):
-        np.greater_equal(np.abs(bias[a:a + quat.BLOCK]), 0.99 * limit_rad_s,
-                         out=at[a:a + quat.BLOCK])
+    at = np.abs(np.atleast_2d(bias)) >= 0.99 * limit_rad_s
     axes = [ax for j, ax in enumerate("xyz") if at[:, j].mean() > fraction or at[-1, j]]
     if not axes:
         return []
@@ -161,14 +153,16 @@ def _at_limit_warnings(method: str, bias: np.ndarray, limit_rad_s: float,
             "calibrate, then --calibration cal.json) or start the recording still"]
 
 
-def _alignment_bias(data: ImuData, notes: list[str], seconds: float = 1.0):
-    """The first ``seconds``' mean gyro and its 1σ (rad/s) when they are still (the filter
-    starts from them), else (None, None)."""
-    start = still_start(data.gyro, data.accel, data.rate_hz, seconds)
-    if start is None:
-        return None, None
-    notes.append(f"initial alignment over the first {seconds:g} s (still)")
-    return start
+def _unwrap_corrections(dd: np.ndarray) -> np.ndarray:
+    """``np.unwrap``'s corrections of the differences ``dd`` (period 2π), its operations one by
+    one: ``np.unwrap(p)[k] = p[k] + cumsum(corrections)[k − 1]``."""
+    period = 2 * np.pi
+    high = period / 2
+    ddmod = np.mod(dd + high, period) - high
+    np.copyto(ddmod, high, where=(ddmod == -high) & (dd > 0))
+    ph = ddmod - dd
+    np.copyto(ph, 0, where=abs(dd) < high)
+    return ph
 
 
 PLAIN_ROWS = 20_000
@@ -188,10 +182,8 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
     if isinstance(s, GyroFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
         q0 = initial_attitude(a, fs)
-        # g − b a block at a time, the constant bias a read-only view (issue 19 item 5)
-        q = euler_kinematics(g, t, q0, bias=b) if s.kinematics == "euler" else \
-            strapdown(g, t, q0, bias=b)
-        return FuseResult("gyro", q, np.broadcast_to(b, (len(t), 3)), notes, warnings=warnings)
+        q = euler_kinematics(g - b, t, q0) if s.kinematics == "euler" else strapdown(g - b, t, q0)
+        return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes, warnings=warnings)
     b = _bias0(data, s.initial_bias, notes, warnings)
     k = s.gain_at(fs)
     if s.time_constant_s is not None:
@@ -269,15 +261,10 @@ def euler_form_warning(data: ImuData, s: FuseSettings) -> str | None:
             "smoother, or compensation --form vector)")
 
 
-def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE,
-         bias_rows: np.ndarray | None = None) -> FuseResult:
+def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
     """Attitude at every sample by the method ``s`` is the settings of; a gap in the samples
-    longer than :func:`step_cap` is warned (:func:`gap_warning`). ``bias_rows`` (sample
-    indices, ascending): the rows of the bias estimate and its σ to keep, for a caller that
-    shows them decimated (``fuse --json``): the quaternion filter, VQF and the smoother then
-    give those rows only (:attr:`FuseResult.bias_rows`), not two N×3 arrays (48 B per sample;
-    issue 19 item 5) — the same values; None: every sample."""
-    result = _fuse(data, s, PLAIN_ROWS, bias_rows)
+    longer than :func:`step_cap` is warned (:func:`gap_warning`)."""
+    result = _fuse(data, s, PLAIN_ROWS)
     for w in (gap_warning(data), euler_form_warning(data, s)):
         if w is not None:
             result.warnings.append(w)
@@ -290,8 +277,7 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE,
     return result
 
 
-def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
-          bias_rows: np.ndarray | None = None) -> FuseResult:
+def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
     """:func:`fuse`, the simple methods as plain Python up to ``plain_rows`` samples."""
     if not isinstance(s, FUSE_TYPES):
         raise ImucalError(f"fuse settings must be one of {', '.join(t.__name__ for t in FUSE_TYPES)}"
@@ -307,60 +293,118 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     warnings: list[str] = []
     if isinstance(s, CompensationFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
-        if s.form == "vector":  # gyro − b a block at a time (memory, issue 19 item 5)
+        if s.form == "vector":  # gyro − b only for its strapdown (memory, issue 19 item 5)
             q = compensation(g, a, t, fs, s.order, s.time_constant_s, bias=b)
         else:
-            q = compensation_euler(g, a, t, fs, s.order, s.time_constant_s, bias=b)
+            q = compensation_euler(g - b, a, t, fs, s.order, s.time_constant_s)
         return FuseResult("compensation", q, None, notes, warnings=warnings)
     if isinstance(s, QuaternionFuse):
-        b0, b0_sigma = _alignment_bias(data, notes)
-        q0, qs = initial_attitude(a, fs), QuaternionFilterSettings(tau_s=s.tau_s)
-        if bias_rows is None:
-            r = run_quaternion_filter(g, a, t, q0, qs, b0=b0, b0_sigma=b0_sigma, temp=data.temp)
-            return FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
-                              _calibration_check(data))
-        q, bq, sigma = _quaternion_rows(g, a, t, q0, qs, b0, b0_sigma, data.temp, bias_rows)
-        return FuseResult("quaternion", q, bq, notes, sigma, _calibration_check(data),
-                          bias_rows=bias_rows)
+        b_rest, g_rest, b_first = _rest_bias(data, notes)
+        g_in = g if b_rest is None else g - b_rest
+        start = still_start(g_in, a, fs, 1.0)
+        if start is not None:
+            notes.append("initial alignment over the first 1 s (still)")
+        b0, b0_sigma = start or (None, None)
+        # started still, it learns the gravity there itself
+        qs = QuaternionFilterSettings(tau_s=s.tau_s, gravity_mps2=mpu6050.G0 if b_rest is None
+                                      else g_rest)
+        r = run_quaternion_filter(g_in, a, t, initial_attitude(a, fs), qs, b0=b0,
+                                  b0_sigma=b0_sigma, temp=data.temp)
+        del g_in
+        return _with_rest_bias(FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
+                                          _calibration_check(data, b_first)),
+                               data, b_rest, b_first is not None or bool(r.rest.any()))
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
-        q, bq = vqf_attitude(g, a, t, offline=s.offline, bias=b)  # (no N×3 g − b)
+        q, bq = vqf_attitude(g - b, a, t, offline=s.offline)
         warnings += _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
-        if bias_rows is not None:
-            return FuseResult(s.method, q, bq[bias_rows] + b, notes, warnings=warnings,
-                              bias_rows=bias_rows)
-        return FuseResult(s.method, q, np.add(bq, b, out=bq), notes, warnings=warnings)
-    settings = SmootherSettings(tau_s=s.tau_s)
+        return FuseResult(s.method, q, bq + b, notes, warnings=warnings)
+    b_rest, g_rest, b_first = _rest_bias(data, notes)
+    settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
+    g_in = g if b_rest is None else g - b_rest
     pieces = gap_pieces(t, step_cap(fs))
     if len(pieces) == 1:
-        q, bq, sigma = smooth(g, a, t, fs, settings, with_sigma=True, temp=data.temp)
+        q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp)
     else:  # each gap-free piece alone: the rotation across a gap links nothing
-        parts = [smooth(g[p], a[p], t[p], fs, settings, with_sigma=True,
+        parts = [smooth(g_in[p], a[p], t[p], fs, settings, with_sigma=True,
                         temp=None if data.temp is None else data.temp[p]) for p in pieces]
         q, bq, sigma = (np.concatenate([part[i] for part in parts]) for i in range(3))
         notes.append(f"smoothed in {len(pieces)} pieces between the gaps longer than "
                      f"{step_cap(fs):g} s")
-    if bias_rows is not None:
-        bq, sigma = bq[bias_rows], sigma[bias_rows]
-    return FuseResult("smoother", q, bq, notes, sigma, _calibration_check(data),
-                      bias_rows=bias_rows)
+    del g_in
+    return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
+                                      _calibration_check(data, b_first)), data, b_rest,
+                           b_first is not None)
 
 
-def _quaternion_rows(g: np.ndarray, a: np.ndarray, t: np.ndarray, q0: np.ndarray,
-                     qs: QuaternionFilterSettings, b0: np.ndarray | None,
-                     b0_sigma: np.ndarray | None, temp: np.ndarray | None, rows: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The quaternion filter's attitude (N×4), and its bias and σ at ``rows`` only, run a
-    block at a time (:func:`filter_blocks`: the whole run's values)."""
-    q = np.empty((len(t), 4))
-    bias = np.empty((len(rows), 3))
-    sigma = np.empty((len(rows), 3))
-    for a0, z, r in filter_blocks(g, a, t, q0, qs, b0=b0, b0_sigma=b0_sigma, temp=temp):
-        q[a0:z] = r.q
-        i, j = np.searchsorted(rows, [a0, z])
-        bias[i:j] = r.bias[rows[i:j] - a0]
-        sigma[i:j] = r.bias_sigma[rows[i:j] - a0]
-    return q, bias, sigma
+UNCALIBRATED_BIAS_DPS = 20.0
+"""The MPU-6050's zero-rate output tolerance, deg/s (datasheet: ±20 deg/s): the gyro bias of a
+board nobody calibrated is anywhere within it."""
+
+
+def _rest_bias(data: ImuData, notes: list[str]
+               ) -> tuple[np.ndarray | None, float, np.ndarray | None]:
+    """The quaternion filter's and the smoother's starting bias and gravity: when the
+    recording does not start still (they align themselves on a still start), the mean gyro of
+    its first rest (:func:`first_rest`, anywhere in the recording), removed before they run
+    (their own estimates then start near the truth), else None; the norm of the
+    accelerometer's mean at that rest (the nominal g0 without one); the rest's mean gyro (None
+    without a rest).
+
+    Both start from a prior of zero ± 0.5 deg/s unless the recording starts still, and judge
+    what they see by it: their rest gate refuses a rest whose rate is far from the estimate,
+    and a rate about the vertical that is the uncorrected bias (an uncalibrated MPU-6050's is
+    up to ±20 deg/s) looks like a turn. So a recording that starts in motion gave 68° and 42°
+    of inclination RMSE (the shipped flight without its first 10 s, docs/conventions.md §2's
+    inclination error), and the smoother's backward pass, which starts at the recording's
+    end, took the shipped flight's still start for a coordinated turn (6° off there). Their
+    turn detector compares the accelerometer's norm with the gravity seen at rest, g0 until
+    they have seen one: an uncalibrated accelerometer reads up to ≈ 1 m/s² more (the shipped
+    flight's 10.85 m/s²), so until a rest every yaw rate above 5 deg/s was a turn (the
+    smoother's backward pass left out the shipped flight's last 5 s: 3.0–4.0° there against
+    1.4–2.7°)."""
+    found = first_rest(data.gyro, data.accel, data.t, data.rate_hz, search_s=math.inf)
+    if found is None:
+        return None, mpu6050.G0, None
+    i, j = found
+    g_rest = float(np.linalg.norm(data.accel[i:j].mean(axis=0)))
+    b = data.gyro[i:j].mean(axis=0)
+    if still_start(data.gyro, data.accel, data.rate_hz, 1.0) is not None:
+        return None, g_rest, b
+    notes.append(f"gyro bias of the first rest (t = {data.t[i]:.1f} … {data.t[j - 1]:.1f} s) "
+                 f"removed before the filter, which estimates what is left: "
+                 f"{np.round(np.degrees(b), 4).tolist()} deg/s")
+    return b, g_rest, b
+
+
+def _with_rest_bias(r: FuseResult, data: ImuData, b_rest: np.ndarray | None,
+                    rest_seen: bool) -> FuseResult:
+    """The result of a method run on the gyro less ``b_rest`` (:func:`_rest_bias`): the bias
+    removed added back to its estimate. Without a rest (``rest_seen`` False: none found, nor
+    by the method itself) the estimate is the method's own from motion, which starts at zero
+    within a prior far narrower than the sensor's bias: a warning says so, and its σ is
+    widened by the bias a board may have (:data:`UNCALIBRATED_BIAS_DPS`, or
+    :data:`CALIBRATED_BIAS_LIMIT_DPS` after --calibration; uniform within ±, σ = bound/√3)."""
+    from imucal.io.calibration_file import CALIBRATION_APPLIED
+
+    if b_rest is not None:
+        if r.bias is not None:
+            r.bias += b_rest
+        return r
+    if rest_seen:
+        return r
+    calibrated = CALIBRATION_APPLIED in data.notes
+    bound = CALIBRATED_BIAS_LIMIT_DPS if calibrated else UNCALIBRATED_BIAS_DPS
+    if r.bias_sigma is not None:
+        np.sqrt(np.square(r.bias_sigma) + math.radians(bound) ** 2 / 3.0, out=r.bias_sigma)
+    what = "after --calibration a board's bias is still up to" if calibrated else \
+        "an uncalibrated MPU-6050's is up to"
+    r.warnings.append(
+        f"{r.method}: no rest in the recording to learn the gyro bias from (≥ 1 s still): its "
+        f"bias estimate comes from motion alone, from zero, and {what} ±{bound:g} deg/s, so "
+        "roll and pitch may be far off (its σ says so); calibrate the gyro (imucal calibrate, "
+        "then --calibration cal.json) or record ≥ 1 s still")
+    return r
 
 
 def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
@@ -369,14 +413,13 @@ def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
     return [slice(a, z) for a, z in zip(edges[:-1], edges[1:], strict=True) if z > a]
 
 
-def _calibration_check(data: ImuData) -> list[str]:
+def _calibration_check(data: ImuData, b: np.ndarray | None) -> list[str]:
     """:func:`calibrated_bias_warning` for the methods that remove no pre-flight bias: the
-    still start's bias (when the data are calibrated and start still)."""
+    first rest's bias ``b`` (when the data are calibrated and have a rest)."""
     from imucal.io.calibration_file import CALIBRATION_APPLIED
 
     if CALIBRATION_APPLIED not in data.notes:
         return []
-    b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
     w = None if b is None else calibrated_bias_warning(data, b)
     return [w] if w else []
 
@@ -390,6 +433,7 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
         return data.truth_q
     t = data.t
     check_reference_time_unit(data, t_ref, name)
+    t_ref = reference_clock(data, np.asarray(t_ref, float), name)
     q_ref = np.asarray(q_ref, float)
     i = np.clip(np.searchsorted(t_ref, t) - 1, 0, len(t_ref) - 2)
     span = t_ref[i + 1] - t_ref[i]
@@ -398,6 +442,29 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
     outside = (t < t_ref[0] - 1e-9) | (t > t_ref[-1] + 1e-9)
     q[outside] = np.nan
     return q
+
+
+def _overlap(a0: float, a1: float, b0: float, b1: float) -> float:
+    return max(0.0, min(a1, b1) - max(a0, b0))
+
+
+def reference_clock(data: ImuData, t_ref: np.ndarray, name: str) -> np.ndarray:
+    """A reference's t on the data's (seconds from the first sample): an input whose own clock
+    does not start at 0 (a CSV, ``data.t0_s``; its t is re-zeroed) is compared with a
+    reference on that clock (a motion-capture export and an IMU logger sharing one clock, or
+    rows of one logger) — read as such when its t range overlaps the input's own range at
+    least as much as the re-zeroed one (docs/conventions.md §3.2); else t is already seconds
+    from the first sample, as for a session or a flight log. Scoring it 10 s out of phase gave
+    41° where it was 2.2° (session 4, T9)."""
+    t0 = float(data.t0_s)
+    if t0 == 0.0 or not len(t_ref) or not data.n:
+        return t_ref
+    span = float(data.t[-1])
+    own = _overlap(float(t_ref[0]), float(t_ref[-1]), t0, t0 + span)
+    zeroed = _overlap(float(t_ref[0]), float(t_ref[-1]), 0.0, span)
+    if own > 0 and own >= zeroed:
+        return t_ref - t0
+    return t_ref
 
 
 REFERENCE_UNIT_RATIO = 100.0
@@ -438,9 +505,11 @@ def reference_coverage_warning(data: ImuData, q_ref: np.ndarray, name: str) -> s
     if frac >= REFERENCE_COVERAGE_WARN:
         return None
     if not ok.any():
+        own = f" or on the input's own clock (t = {data.t0_s:.6g} … " \
+            f"{data.t0_s + (data.t[-1] if data.n else 0.0):.6g} s)" if data.t0_s else ""
         raise ImucalError(f"{name}: no sample of the session lies within its times; its t must "
                           "be seconds from the session's first sample (t = 0 … "
-                          f"{data.t[-1] if data.n else 0.0:.1f} s)")
+                          f"{data.t[-1] if data.n else 0.0:.1f} s){own}")
     idx = np.flatnonzero(ok)
     return (f"{name} covers {100 * frac:.1f} % of the session (t = {data.t[idx[0]]:.1f} … "
             f"{data.t[idx[-1]]:.1f} s of 0 … {data.t[-1]:.1f} s): the inclination RMSE is over "

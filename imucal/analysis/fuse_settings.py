@@ -176,7 +176,7 @@ never leaves ±this."""
 
 @dataclass(frozen=True)
 class SmootherFuse:
-    """``smoother``: offline and zero-lag, the most accurate."""
+    """``smoother``: offline and zero-lag, the most accurate on the sample flight and BROAD."""
 
     method: ClassVar[str] = "smoother"
     tau_s: float = 3.0

@@ -46,10 +46,15 @@ class ReportContent:
 def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration | None = None,
             attitude: FuseResult | None = None, method: str | None = None,
             q_true: np.ndarray | None = None,
-            progress: Callable[[str], None] | None = None) -> ReportContent:
+            progress: Callable[[str], None] | None = None,
+            table_only: bool = False) -> ReportContent:
     """Run what the session supports: calibration when it holds still poses, drift and noise
     (and the temperature model when the temperature changed by ≥ 10 °C) when it is still,
-    attitude (and a gain sweep against truth) when it moves."""
+    attitude (and a gain sweep against truth) when it moves. ``table_only``: only what the
+    per-sample table shows (``report -o x.csv`` without ``--summary``): the samples and the
+    attitude, and the calibration that decides whether the attitude is computed — not drift,
+    the temperature model or the sweep, which only the HTML and the summary show (issue 19
+    item 1: a still hour's Allan deviation was most of the CSV's time and memory)."""
     from imucal.analysis.drift import drift
     from imucal.analysis.fuse import (
         fuse,
@@ -70,7 +75,7 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
     if raw.poses or 0.2 < still < 0.97:
         step("calibrating")
         content.calibration, content.calibration_note = try_calibrate(raw)
-    if still >= 0.97 and raw.n >= 1000:
+    if still >= 0.97 and raw.n >= 1000 and not table_only:
         step("drift and Allan deviation")
         try:
             content.drift = drift(data)
@@ -87,7 +92,7 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
         r = fuse(data, fuse_settings(method) if method is not None else DEFAULT_FUSE)
         content.fused.append((r, inclination_rmse_deg(r.q, q_true) if q_true is not None
                               else None))
-    if content.fused and q_true is not None and content.fused[0][0].method in (
+    if content.fused and q_true is not None and not table_only and content.fused[0][0].method in (
             "complementary", "compensation", "quaternion"):
         step("gain sweep")
         content.sweep = sweep(data, content.fused[0][0].method, None, q_true)

@@ -48,7 +48,7 @@ Method = Annotated[FuseMethod, typer.Option(
     "thesis' Arduino filter, --gain), compensation (the thesis' mutual-compensation scheme, "
     "--order, --time-constant), quaternion (complementary quaternion filter with bias "
     "estimation), vqf / vqf-offline (VQF, Laidig & Seel), smoother (offline, uses the whole "
-    "recording: the most accurate).")]
+    "recording: the most accurate on the sample flight and BROAD, not on every recording).")]
 Reference = Annotated[Path | None, typer.Option(
     "--reference", help="Ground truth CSV (t, qw, qx, qy, qz) to score against, or `log`: a "
     "flight log's own attitude (PX4 vehicle_attitude, ArduPilot ATT/AHR2); simulated sessions "
@@ -131,8 +131,7 @@ def fuse_cmd(
                              kinematics=None if kinematics is None else kinematics.value)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
-    rows = _bias_rows(data.n)  # only what --json shows of the bias (issue 19 item 5)
-    result = fuse(data, settings, bias_rows=rows)
+    result = fuse(data, settings)
     q_true = load_reference(data, reference)
     rmse = inclination_rmse_deg(result.q, q_true) if q_true is not None else None
     if output is not None:
@@ -158,7 +157,7 @@ def fuse_cmd(
         "final_attitude_deg": {"roll": roll, "pitch": pitch, "yaw": yaw},
         "gyro_bias_estimate": None if result.bias is None else
         np.asarray(result.bias)[-1].tolist(),
-        "gyro_bias": _bias_json(data.t, result.bias, result.bias_sigma, result.bias_rows),
+        "gyro_bias": _bias_json(data.t, result.bias, result.bias_sigma),
         "inflight_drift": {"t_s": td.tolist(), "drift": dr.tolist(),
                            "mean": dr.mean(axis=0).tolist()},
         "yaw_note": YAW_NOTE,
@@ -187,22 +186,14 @@ def fuse_cmd(
         console.print(f"[green]wrote[/] {escape(str(output))}")
 
 
-def _bias_rows(n: int, max_points: int = 200) -> np.ndarray:
-    """The samples at which --json gives the bias and its σ: ≤ ``max_points`` of them, evenly
-    spaced, and the last."""
-    k = max(1, int(math.ceil(n / max_points)))
-    return np.unique(np.append(np.arange(0, n, k), n - 1))
-
-
-def _bias_json(t: np.ndarray, bias, sigma, rows: np.ndarray | None = None) -> dict | None:
-    """The bias estimate and its σ over time at :func:`_bias_rows`, SI units; ``rows``: the
-    rows ``bias`` and ``sigma`` are already given at (None: every sample)."""
+def _bias_json(t: np.ndarray, bias, sigma, max_points: int = 200) -> dict | None:
+    """The bias estimate and its σ over time, decimated to ≤ ``max_points``, SI units."""
     if bias is None or np.ndim(bias) != 2:
         return None
-    idx = _bias_rows(len(t))
-    at = slice(None) if rows is not None else idx
-    return {"units": "rad/s", "t_s": t[idx].tolist(), "estimate": np.asarray(bias)[at].tolist(),
-            "sigma": None if sigma is None else np.asarray(sigma)[at].tolist(),
+    k = max(1, int(math.ceil(len(t) / max_points)))
+    idx = np.unique(np.append(np.arange(0, len(t), k), len(t) - 1))
+    return {"units": "rad/s", "t_s": t[idx].tolist(), "estimate": np.asarray(bias)[idx].tolist(),
+            "sigma": None if sigma is None else np.asarray(sigma)[idx].tolist(),
             "final": np.asarray(bias)[-1].tolist(),
             "final_sigma": None if sigma is None else np.asarray(sigma)[-1].tolist()}
 

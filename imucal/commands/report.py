@@ -103,7 +103,7 @@ def report_cmd(
     release()  # and their heap pages
     content = analyse(raw, info=info, calibration=cal, attitude=att,
                       method=None if method is None else method.value,
-                      q_true=q_true)
+                      q_true=q_true, table_only=suffix == ".csv" and summary is None)
     if suffix == ".csv":
         with atomic_output(output) as tmp:
             write_csv(tmp, content)

@@ -242,7 +242,8 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     check_rate(rate, path)
     return ImuData(t=t - t[0], accel=accel, gyro=gyro, temp=temp, rate_hz=rate, source="csv",
                    name=path.name, gaps=gaps, notes=[FRD_CSV_NOTE] if frd else [],
-                   frame_note=_frd_frame_note() if frd else None)
+                   frame_note=_frd_frame_note() if frd else None,
+                   t0_s=float(t[0]) if len(t) else 0.0)
 
 
 def _frd_frame_note() -> str:

@@ -70,6 +70,9 @@ class ImuData:
     (truncation, skipped chunks, how many samples were recovered) or a flight log, and a
     calibration applied outside its temperatures; commands print them once on stderr and in
     --json "warnings"."""
+    t0_s: float = 0.0
+    """The input's own clock at its first sample, s: a CSV's first t (``t`` is re-zeroed), so a
+    reference CSV on the same clock is read on it (docs/conventions.md §3.2); 0 otherwise."""
 
     @property
     def n(self) -> int:

@@ -89,6 +89,9 @@ class _Records:
         """Types whose records could not be decoded: name → (records, first offset, why)."""
         self.cut = ""
         """The type of the record the file ends inside ("?" unknown), set by check_end."""
+        self.damaged_fmts: dict[str, str] = {}
+        """Types whose FMT record's type id is damaged (another type's, or not the one their
+        records carry): name → why. Their records are never decoded as data."""
 
     @property
     def names(self) -> list[str]:
@@ -145,6 +148,9 @@ class _Records:
             return None
         fmt = self.r.formats[mtype]
         ofs = self.offsets(name)
+        if name in self.damaged_fmts:
+            self._fail(name, ofs, self.damaged_fmts[name])
+            return None
         try:
             dtype = np.dtype([(c, _DTYPES[f]) for c, f in zip(fmt.columns, fmt.format,
                                                                strict=True)])
@@ -369,23 +375,184 @@ def _first_at(chatter: str, what: str) -> str:
     return f" at byte {m.group(1)}" if m else ""
 
 
-def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
-    """The selected IMU source of an ArduPilot DataFlash log (see the module docstring)."""
+_FMT_LEN = 89
+"""An FMT record: A3 95 80, type, length, name[4], format[16], columns[64]."""
+
+
+def _fmt_records(data: bytes) -> list[tuple[int, int, int, str]]:
+    """(offset, type id, record length, name) of every FMT record of a DataFlash log, found by
+    their header and checked as text (a name, format letters and column names)."""
+    out = []
+    i = data.find(HEAD + b"\x80")
+    while 0 <= i <= len(data) - _FMT_LEN:
+        name, fmt = data[i + 5 : i + 9].rstrip(b"\0"), data[i + 9 : i + 25].rstrip(b"\0")
+        if name and fmt and name.isascii() and name.isalnum() and fmt.isascii() and \
+                fmt.isalpha() and data[i + 4] > 3:
+            out.append((i, data[i + 3], data[i + 4], name.decode("ascii")))
+            i = data.find(HEAD + b"\x80", i + _FMT_LEN)
+        else:
+            i = data.find(HEAD + b"\x80", i + 1)
+    return out
+
+
+def _record_chains(data: bytes, mtype: int, length: int, most: int = 64) -> bool:
+    """Whether the records of type ``mtype`` are ``length`` bytes long: most of the first
+    ``most`` are followed by a record header (the log's records are back to back, so a record
+    of another length breaks the chain)."""
+    hits = tries = 0
+    i = data.find(HEAD + bytes([mtype]))
+    while i >= 0 and tries < most:
+        tries += 1
+        hits += data[i + length : i + length + 2] == HEAD
+        i = data.find(HEAD + bytes([mtype]), i + 1)
+    return tries > 0 and hits * 2 > tries
+
+
+def _damaged_fmt_type(data: bytes, chatter: str) -> tuple[int, int, str] | None:
+    """A FMT record whose type byte is damaged (pymavlink stopped at a record of a type no FMT
+    record declares): (its offset, the type its records carry, why), when exactly one FMT
+    record declares a type one bit from that one and has the length its records chain with;
+    else None."""
+    import re
+
+    m = re.search(r"unknown msg type 0x[0-9a-f]{2} \((\d+)\) at (\d+)", chatter)
+    if m is None:
+        return None
+    carried = int(m.group(1))
+    fmts = _fmt_records(data)
+    declared: dict[int, list[tuple[int, str]]] = {}
+    for at, t, _n, nm in fmts:
+        declared.setdefault(t, []).append((at, nm))
+    if carried in declared:
+        return None
+    fits = [(at, t, n, nm) for at, t, n, nm in fmts
+            if bin(t ^ carried).count("1") == 1 and _record_chains(data, carried, n)]
+    if len({nm for *_, nm in fits}) != 1:
+        return None
+    at, t, n, nm = fits[0]
+    others = sorted({o for _a, o in declared[t] if o != nm})
+    also = f" (declared by {', '.join(others)}'s FMT record too)" if others else ""
+    return at, carried, (f"its FMT record (at byte {at}) declares type {t}{also}, one bit from "
+                         f"{carried}, the type its records carry")
+
+
+def _damaged_fmt_length(reader, data) -> tuple[int, int, str, str] | None:
+    """A FMT record whose length byte is damaged: pymavlink steps over that type's records by
+    the length, so a wrong one swallows the records after each of them (a flipped bit in PM's
+    made one IMU sample vanish without a word). (its offset, the length its format makes,
+    its name, why) when the length disagrees with the format and the type's records chain with
+    the format's length; else None (the format is the damaged one, or nothing is)."""
+    import struct
+
+    for mtype, fmt in sorted(reader.formats.items()):
+        if mtype == 0x80 or not reader.counts[mtype]:
+            continue
+        try:
+            size = struct.calcsize(fmt.msg_struct) + 3
+        except struct.error:
+            continue
+        if size == fmt.len or not _record_chains(data, mtype, size):
+            continue  # (when both chain, too few records tell: the format's is ArduPilot's)
+        at = next((a for a, t, n, nm in _fmt_records(data) if t == mtype and n == fmt.len
+                   and nm == fmt.name), None)
+        if at is None or not 3 < size < 256:
+            continue
+        return at, size, fmt.name, (f"its FMT record (at byte {at}) gives a length of "
+                                    f"{fmt.len} bytes, its format {fmt.format!r} and its records "
+                                    f"{size}")
+    return None
+
+
+class _PatchedMap(bytes):
+    """The log's bytes with a damaged FMT type byte set back, given to pymavlink in place of
+    its memory map (:func:`_read_with`)."""
+
+    def close(self) -> None:
+        pass
+
+
+def _read_with(path: Path, data: bytes | None):
+    """pymavlink's reader of ``path`` (of ``data`` instead of the file's bytes, when given),
+    and what it printed."""
     from pymavlink import DFReader
 
+    shim = None
+    if data is not None:
+        import mmap
+        import types
+
+        shim = types.SimpleNamespace(MAP_PRIVATE=mmap.MAP_PRIVATE, PROT_READ=mmap.PROT_READ,
+                                     ACCESS_READ=mmap.ACCESS_READ,
+                                     mmap=lambda *_a, **_k: _PatchedMap(data))
+    saved = DFReader.mmap
+    try:
+        with _captured_output() as chatter, _tolerant_formats():
+            if shim is not None:
+                DFReader.mmap = shim
+            reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    finally:
+        DFReader.mmap = saved
+    return reader, chatter.getvalue()
+
+
+def _type_collisions(reader) -> dict[str, str]:
+    """Types that two FMT records declare under two names (one of them is damaged; pymavlink
+    reads the type's records by the later): name → why, for the name whose length the type's
+    records do not chain with (the damaged record), or for both when that does not tell."""
+    data = reader.data_map
+    by_type: dict[int, list[tuple[int, int, str]]] = {}
+    for at, t, n, nm in _fmt_records(data):
+        if nm not in {x for *_r, x in by_type.get(t, [])}:
+            by_type.setdefault(t, []).append((at, n, nm))
+    out = {}
+    for t, decl in by_type.items():
+        if len(decl) < 2:
+            continue
+        words = " and ".join(f"{nm}'s at byte {at}" for at, _n, nm in decl)
+        sound = [nm for _at, n, nm in decl if _record_chains(data, t, n)]
+        for _at, _n, nm in decl:
+            if len(sound) != 1 or nm not in sound:
+                out[nm] = (f"its type id {t} is declared by two FMT records ({words})"
+                           + (f": {nm}'s is the damaged one (the type's records have "
+                              f"{sound[0]}'s length)" if len(sound) == 1 else
+                              ": one of them is damaged"))
+    return out
+
+
+def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
+    """The selected IMU source of an ArduPilot DataFlash log (see the module docstring)."""
     name = path.name
     if path.is_file() and path.stat().st_size == 0:
         raise ImucalError(f"{name}: the file is empty (0 bytes): the log was not written or "
                           "copied; copy the .bin from the flight controller's SD card again")
+    retyped: dict[str, str] = {}
+    patched: bytearray | None = None
     try:
-        with _captured_output() as chatter, _tolerant_formats():
-            reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
+        reader, text = _read_with(path, None)
+        for _ in range(3):  # a damaged FMT type byte stops pymavlink at that type's records;
+            # a damaged length misplaces the records after that type's
+            data = bytes(patched) if patched is not None else reader.data_map
+            found = _damaged_fmt_type(data, text) if "unknown msg type" in text else None
+            if found is not None:
+                at, value, why = found
+                field = 3
+            elif (wrong := _damaged_fmt_length(reader, data)) is not None:
+                at, value, _nm, why = wrong
+                field = 4
+            else:
+                break
+            fmt_name = data[at + 5 : at + 9].rstrip(b"\0").decode("ascii")
+            patched = bytearray(data)
+            patched[at + field] = value  # so that pymavlink reads on; the records stay unused
+            retyped[fmt_name] = why
+            with contextlib.suppress(Exception):
+                reader.filehandle.close()
+            reader, text = _read_with(path, bytes(patched))
     except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on damage
         raise ImucalError(f"{name}: not a readable DataFlash log ({type(exc).__name__}: {exc})"
                           ) from None
     notes: list[str] = []
     warns: list[str] = []
-    text = chatter.getvalue()
     bad = text.count("bad header")
     damage = []
     if bad:
@@ -401,6 +568,13 @@ def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
         warns.append(f"the log is damaged: {damage[-1]}")
     try:
         recs = _Records(reader, notes, warns)
+        collided = _type_collisions(reader)
+        recs.damaged_fmts = {**collided, **retyped}
+        for nm, why in recs.damaged_fmts.items():  # those imucal reads say so where read
+            if nm not in NAMED_BY:  # (a collided name's records are the other type's)
+                held = "" if nm in collided else f" ({recs.held(nm)})"
+                warns.append(f"the log is damaged: {nm}{held} cannot be read: {why} (damaged "
+                             "FMT record?)")
         recs.check_end()
         return _read(recs, name, sel, notes, warns, "; ".join(damage))
     finally:

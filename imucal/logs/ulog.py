@@ -140,14 +140,34 @@ class Scan:
         self.before_data = True
         self.subs: dict[int, tuple[str, int]] = {}
         self.counts: dict[int, int] = {}
+        self.retyped: list[tuple[int, int, tuple[str, int] | None]] = []
+        """(offset, type byte, topic and instance) of each data message whose type byte alone
+        is damaged (:meth:`_data_message`; the messages after it chain on): pyulog skips a
+        message of a type it does not know without a word."""
+        self.sizes: dict[int, int] = {}
+        """The size of each subscription's data messages (the first one's)."""
+        self.break_topic: tuple[str, int, int] | None = None
+        """(topic, instance, type byte) when the message where the sequence breaks is, by its
+        id and size, a data message of a subscription (its type byte damaged)."""
         bounds = sorted({x for x in starts if x < self.size}) + [self.size]
         for start, end in zip(bounds[:-1], bounds[1:], strict=True):
             pos = start
             while pos + 3 <= end:
                 size, kind = data[pos] | data[pos + 1] << 8, data[pos + 2]
+                if (kind not in MESSAGE_TYPES or kind in (0x4C, 0x46)
+                        and self._not_a(data, pos, kind)) and \
+                        (sub := self._data_message(data, pos, kind, size)) is not None and \
+                        self._chains(data, pos + 3 + size, end):
+                    self.retyped.append((pos, kind, sub))
+                    pos += 3 + size
+                    continue
                 if kind not in MESSAGE_TYPES or size == 0:
                     if self.break_at is None:
                         self.break_at = pos
+                        mid = data[pos + 3] | data[pos + 4] << 8 if pos + 5 <= end else -1
+                        if mid in self.subs and self.sizes.get(mid, size) == size and \
+                                2 <= size <= 10000 and self._chains(data, pos + 3 + size, end):
+                            self.break_topic = (*self.subs[mid], kind)
                     break
                 body = pos + 3
                 if body + size > end:
@@ -160,15 +180,80 @@ class Scan:
                     self.before_data = False
                     mid = data[body] | data[body + 1] << 8
                     self.counts[mid] = self.counts.get(mid, 0) + 1
+                    self.sizes.setdefault(mid, size)
                 elif kind == 0x4C:
                     self.before_data = False
                 pos = body + size
+
+    def _data_message(self, data, pos: int, kind: int, size: int) -> tuple[str, int] | None:
+        """The subscription of a data message whose type byte is damaged (one bit from 'D'):
+        its id is a subscription's and its size that of the subscription's data messages (or,
+        before the first of them, below pyulog's 10000); None when it is not one."""
+        if bin(kind ^ 0x44).count("1") != 1 or not 2 <= size <= 10000:
+            return None
+        mid = data[pos + 3] | data[pos + 4] << 8
+        if mid not in self.subs or self.sizes.get(mid, size) != size:
+            return None
+        return self.subs[mid]
+
+    def _not_a(self, data, pos: int, kind: int) -> bool:
+        """A data message whose type byte was flipped into another known type's (logging 'L'
+        or format 'F', one bit from 'D'), told by what it holds: after the data have begun, a
+        logging message's level is an ASCII digit '0'…'7' and its message text, as a format
+        definition's "name:fields" is text, so a data message of a subscribed id read as one
+        is not."""
+        if self.before_data or kind not in (0x4C, 0x46):
+            return False
+        size, body = data[pos] | data[pos + 1] << 8, pos + 3
+        if size < 2:
+            return False
+        if kind == 0x4C:  # level, u64 timestamp, text (without control characters)
+            text = bytes(data[body + 9 : body + size])
+            return not 0x30 <= data[body] <= 0x37 or any(c < 32 and c not in (9, 10, 13)
+                                                         for c in text)
+        text = bytes(data[body : body + size])
+        return b":" not in text or any(c < 32 or c > 126 for c in text)
+
+    @staticmethod
+    def _chains(data, pos: int, end: int, count: int = 8) -> bool:
+        """Whether ``count`` sound messages (a known type, a size that fits) follow from
+        ``pos``, or the section ends there."""
+        for _ in range(count):
+            if pos == end:
+                return True
+            if pos + 3 > end:
+                return False
+            size, kind = data[pos] | data[pos + 1] << 8, data[pos + 2]
+            if kind not in MESSAGE_TYPES or size == 0 or pos + 3 + size > end:
+                return False
+            pos += 3 + size
+        return True
+
+    def retyped_words(self) -> str:
+        """The messages with a damaged type byte, for the warning ("" if none)."""
+        if not self.retyped:
+            return ""
+        data_topics = sorted({f"{sub[0]}[{sub[1]}]" for _p, _k, sub in self.retyped if sub})
+        pos, kind, sub = self.retyped[0]
+        n = len(self.retyped)
+        first = f"a data message of {sub[0]}[{sub[1]}], by its id and size" if sub else \
+            "a message"
+        topics = f"; data messages lost: {', '.join(data_topics)}" if data_topics else ""
+        what = (f"'{chr(kind)}', which its contents are not" if kind in MESSAGE_TYPES else
+                "not one of ULog's")
+        return (f"{n} message{'s' * (n != 1)} with a damaged type byte (the first at byte "
+                f"{pos}: {first}, type 0x{kind:02x}, {what}){topics}")
 
     def where(self) -> str:
         if self.break_at is None:
             return ""
         part = "in the definitions, before any data" if self.before_data else "in the data"
-        return f"its message sequence breaks at byte {self.break_at} of {self.size}, {part}"
+        what = ""
+        if self.break_topic is not None:
+            topic, inst, kind = self.break_topic
+            what = (f", at a data message of {topic}[{inst}] (by its id and size) whose type "
+                    f"byte is damaged (0x{kind:02x})")
+        return f"its message sequence breaks at byte {self.break_at} of {self.size}, {part}{what}"
 
 
 def _t_sample(d: dict) -> np.ndarray:
@@ -303,6 +388,14 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
     from pyulog import ULog
 
     name = path.name
+    size = path.stat().st_size if path.is_file() else -1
+    if size == 0:  # as every reader words an empty file (docs/flight-logs.md)
+        raise ImucalError(f"{name}: the file is empty (0 bytes): the log was not written or "
+                          "copied; copy the .ulg from the flight controller's SD card again")
+    if 0 < size < 16:
+        raise ImucalError(f"{name}: the file is cut short inside its 16-byte ULog header "
+                          f"({size} bytes): the log was not written or copied in full; copy the "
+                          ".ulg from the flight controller's SD card again")
     stderr = io.StringIO()
     try:
         with contextlib.redirect_stdout(stderr), contextlib.redirect_stderr(stderr):
@@ -337,7 +430,7 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         return miss is not None
 
     for (topic, inst), d in sorted(data.items()):
-        bases = {k.split("[")[0] for k in d}
+        bases = {k.split("[")[0] for k in d} | set(d)  # a flip to "[" splits a name
         for f in OPTIONAL.get(topic, ()):
             if f not in d and (near := near_name(f, bases)) is not None:
                 warns.append(f"{topic}[{inst}]: no {f} field ({near!r} instead, a damaged "
@@ -367,7 +460,11 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
             lost_ids and f"the data of {lost_ids} logged message id(s) could not be attributed "
                          "to a topic (their subscriptions lie in the damaged part)")
             if x)
-        if ulog.file_corruption:
+        if scan.retyped:  # pyulog skips them silently, or calls a type 0 corruption
+            warns.append(f"the ULog is damaged in places: {scan.retyped_words()}: pyulog "
+                         f"skipped {'them' if len(scan.retyped) > 1 else 'it'} and read on "
+                         "(samples there are missing, counted as gaps)")
+        if ulog.file_corruption and (scan.break_at is not None or not scan.retyped):
             warns.append("the ULog is corrupt in places" + (f" ({damage})" if damage else "")
                          + ": pyulog skipped the damaged bytes and read on (samples there are "
                          "missing, counted as gaps)")

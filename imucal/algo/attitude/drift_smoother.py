@@ -189,6 +189,68 @@ def rts(F: np.ndarray, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray,
     return xs, Ps
 
 
+def pack_measurements(meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]], n: int
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`rts`'s measurements as arrays for :func:`rts_compiled`: at node j the rows of
+    all its measurements stacked, H (J×M×n), y (J×M), R (J×M×M, block diagonal) and their
+    number m (J), M the most at any node."""
+    J = len(meas)
+    m = np.array([sum(len(y) for _, y, _ in mj) for mj in meas], np.int64)
+    M = max(1, int(m.max()) if J else 1)
+    H, y, R = np.zeros((J, M, n)), np.zeros((J, M)), np.zeros((J, M, M))
+    for j, mj in enumerate(meas):
+        r = 0
+        for Hk, yk, Rk in mj:
+            k = len(yk)
+            H[j, r:r + k], y[j, r:r + k], R[j, r:r + k, r:r + k] = Hk, yk, Rk
+            r += k
+    return H, y, R, m
+
+
+@njit(cache=True, nogil=True)
+def _rts(F, Q, x0, P0, H, y, R, m, xs, Ps):
+    """:func:`rts` compiled, each node's measurements as one stacked update (the same
+    posterior: their noises are independent); xs (J×n), Ps (J×n×n) filled."""
+    J, n = xs.shape
+    xp = np.empty((J, n))
+    Pp = np.empty((J, n, n))
+    x = x0.copy()
+    P = P0.copy()
+    for j in range(J):
+        if j:
+            x = F[j - 1] @ x
+            P = F[j - 1] @ P @ F[j - 1].T + Q[j - 1]
+        xp[j] = x
+        Pp[j] = P
+        k = m[j]
+        if k:
+            Hj = np.ascontiguousarray(H[j, :k])
+            HP = Hj @ P
+            S = HP @ Hj.T + R[j, :k, :k]
+            K = np.linalg.solve(S, HP).T
+            x = x + K @ (y[j, :k] - Hj @ x)
+            P = P - K @ HP
+            P = 0.5 * (P + P.T)
+        xs[j] = x
+        Ps[j] = P
+    for j in range(J - 2, -1, -1):
+        C = np.linalg.solve(Pp[j + 1], F[j] @ Ps[j]).T
+        xs[j] = xs[j] + C @ (xs[j + 1] - xp[j + 1])
+        Ps[j] = Ps[j] + C @ (Ps[j + 1] - Pp[j + 1]) @ C.T
+
+
+def rts_compiled(F: np.ndarray, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray,
+                 meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rts` (its plain reference) as a compiled kernel (:func:`_rts`)."""
+    J, n = len(meas), len(x0)
+    H, y, R, m = pack_measurements(meas, n)
+    xs, Ps = np.empty((J, n)), np.empty((J, n, n))
+    f = np.ascontiguousarray
+    _rts(f(F, float), f(Q, float), f(x0, float), f(P0, float), H, y, R, m, xs, Ps)
+    return xs, Ps
+
+
 def dilate(mask: np.ndarray, r: int) -> np.ndarray:
     """Whether ``mask`` (N, bool) is set within ±``r`` samples: ``scipy.ndimage.binary_dilation(
     mask, np.ones(2r + 1))``, by a running count (≈ 40 B per sample) instead of the dilation,
@@ -313,7 +375,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     for _ in range(s.iterations):
         w_b = gyro - b  # the rate with the bias and scale found: (gyro − b) − (gyro − b)·Sᵀ
         del b
-        w_b -= w_b @ scale.T
+        w_b -= np.einsum("nj,ij->ni", w_b, scale)  # not BLAS: its threads stall under load
         q_i, u = _lowpass_i(w_b, accel, t, rate_hz, None, tau_s, ~clean)
         v0 = u.mean(axis=0)
         v0 /= np.linalg.norm(v0)
@@ -373,7 +435,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
                 if j in rest_meas:
                     at_j.append(rest_meas[j])
                 meas.append(at_j)
-            xs, Ps = rts(F, Q, x0, P0, meas)
+            xs, Ps = rts_compiled(F, Q, x0, P0, meas)
             ok = np.flatnonzero(acc_ok)
             if len(ok) >= 3:  # EM: σ² = E[|y − Hx|²]/2 over the smoothed distribution
                 e = y_acc[ok] - xs[ok, 0:3] @ h_theta.T

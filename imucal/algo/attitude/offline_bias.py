@@ -139,19 +139,30 @@ def bias_trajectory(t: np.ndarray, gyro: np.ndarray, rest: np.ndarray,
     return np.stack([np.interp(t, tca, bsa[:, c]) for c in range(3)], axis=1)
 
 
+def first_rest(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+               min_s: float = 1.0, search_s: float = 60.0) -> tuple[int, int] | None:
+    """The samples [a, b) of the first rest period (:func:`rest_mask`) of at least ``min_s``
+    within the first ``search_s``, or None when there is none."""
+    if not len(t) or not rate_hz > 0:
+        return None
+    n = len(t) if math.isinf(search_s) else min(len(t), max(3, int(round(search_s * rate_hz))))
+    rest = rest_mask(gyro[:n], accel[:n], rate_hz)
+    d = np.diff(np.concatenate([[0], rest.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    for a, b in zip(starts, ends, strict=True):
+        if t[b - 1] - t[a] >= min_s:
+            return int(a), int(b)
+    return None
+
+
 def initial_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                  min_s: float = 1.0, search_s: float = 60.0) -> np.ndarray | None:
     """The mean gyro reading of the first rest period of at least ``min_s`` within the first
     ``search_s`` (the thesis' pre-flight bias calibration), or None when there is none."""
-    n = min(len(t), max(3, int(round(search_s * rate_hz))))
-    gyro, accel, t = gyro[:n], accel[:n], t[:n]
-    rest = rest_mask(gyro, accel, rate_hz)
-    d = np.diff(np.concatenate([[0], rest.astype(int), [0]]))
-    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-    for a, b in zip(starts, ends, strict=True):
-        if t[b - 1] - t[a] >= min_s:
-            return gyro[a:b].mean(axis=0)
-    return None
+    found = first_rest(gyro, accel, t, rate_hz, min_s, search_s)
+    if found is None:
+        return None
+    return gyro[found[0]:found[1]].mean(axis=0)
 
 
 def alignment_sigma(gyro: np.ndarray, rate_hz: float) -> np.ndarray:

@@ -1,0 +1,88 @@
+"""fuse --method quaternion / smoother on recordings that do not start still (session 4
+findings T8, T5): the bias and gravity of the recording's first rest start both methods
+(imucal/analysis/fuse.py `_rest_bias`), and without any rest the result says so. Scored
+against the simulator's truth, side by side with VQF run on the same samples."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import imucal
+from imucal.analysis.fuse import fuse, inclination_errors_deg, inclination_rmse_deg
+from imucal.analysis.fuse_settings import fuse_settings
+
+ROOT = Path(__file__).resolve().parents[1]
+FLIGHT = ROOT / "sample_logs" / "flight.mcap"  # = simulate flight --seed 4 --duration 30
+
+
+@pytest.fixture(scope="module")
+def flight():
+    return imucal.load(FLIGHT)
+
+
+def _cut(d, a: int, b: int | None = None):
+    """Samples a … b of ``d``, t from 0, as a CSV of them (or a session whose first chunk is
+    lost) reads."""
+    k = slice(a, b)
+    return dataclasses.replace(d, t=d.t[k] - d.t[a], accel=d.accel[k], gyro=d.gyro[k],
+                               temp=d.temp[k], truth_q=d.truth_q[k],
+                               truth_omega=d.truth_omega[k], gaps=np.zeros((0, 2), np.int64))
+
+
+def _score(d, method: str):
+    r = fuse(d, fuse_settings(method))
+    return r, inclination_rmse_deg(r.q, d.truth_q)
+
+
+def test_flight_without_its_still_start(flight):
+    """The shipped flight less its first 2048 samples (10.2 s: the still start and the first
+    manoeuvre): was 68.4° (quaternion) and 42.1° (smoother), their bias ≈ 0 against the
+    true −5.2, 18.8, 17.2 deg/s; VQF, which gets the pre-flight bias, 3.9° / 2.2°."""
+    late = _cut(flight, 2048)
+    true_bias = np.degrees(flight.truth_params["gyro_bias"])
+    for method, peer, bound in (("quaternion", "vqf", 6.0), ("smoother", "vqf-offline", 2.6)):
+        r, rmse = _score(late, method)
+        _, peer_rmse = _score(late, peer)
+        assert rmse < bound, (method, rmse, peer_rmse)
+        assert rmse < 1.5 * peer_rmse, (method, rmse, peer_rmse)
+        err = np.degrees(r.bias[-1]) - true_bias
+        # x, y seen by the tilt; z from a hover that keeps turning slowly (≈ 1 deg/s)
+        assert np.all(np.abs(err[:2]) < 0.5), (method, err)
+        assert abs(err[2]) < 2.0, (method, err)
+        assert any("first rest" in n for n in r.notes), r.notes
+        assert not r.warnings, r.warnings
+
+
+def test_smoother_on_the_shipped_flight(flight):
+    """T5/T2: the smoother was 6.0° off over the still, level start (the accelerometer alone
+    2.2°) and 3.90° overall against offline VQF's 2.29°: its backward pass, starting in the
+    turning hover at the end from a zero bias, judged the still start a coordinated turn."""
+    r, rmse = _score(flight, "smoother")
+    _, peer = _score(flight, "vqf-offline")
+    assert rmse <= peer, (rmse, peer)
+    still = flight.t < 5.0
+    e = inclination_errors_deg(r.q[still], flight.truth_q[still])
+    acc = inclination_errors_deg(fuse(flight, fuse_settings("accel")).q[still],
+                                 flight.truth_q[still])
+    # the accelerometer's own tilt there is off by its uncalibrated bias, which no filter
+    # can see (2.24°): the smoother is now next to it (2.38°; offline VQF 2.37°), was 6.0°
+    assert math.sqrt(np.mean(e ** 2)) < 1.1 * math.sqrt(np.mean(acc ** 2)), (e.max(), acc.max())
+
+
+def test_no_rest_is_said(flight):
+    """8 s of manoeuvres, no rest: no method learns a 20 deg/s bias from that. The two say
+    so, and their σ covers the truth instead of claiming 0.5 deg/s."""
+    k = (flight.t >= 8.0) & (flight.t < 16.0)
+    moving = _cut(flight, int(np.argmax(k)), int(np.argmax(k)) + int(k.sum()))
+    true_bias = np.degrees(flight.truth_params["gyro_bias"])
+    for method in ("quaternion", "smoother"):
+        r, _ = _score(moving, method)
+        assert any("no rest in the recording" in w for w in r.warnings), r.warnings
+        sigma = np.degrees(r.bias_sigma[-1])
+        assert np.all(sigma > 11.0), sigma
+        assert np.all(np.abs(np.degrees(r.bias[-1]) - true_bias) < 3 * sigma)
