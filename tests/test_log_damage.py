@@ -338,3 +338,40 @@ def test_a_corrupt_temperature_or_gyro_is_not_interpolated_across_the_log(tmp_pa
         assert one.n == 5 and np.isfinite(one.temp).all()  # its own bad temperature: dropped
         assert any(f"sensor_gyro[{inst}]: 1 gyro sample(s)" in w
                    for w in one.log_info["warnings"])
+
+
+@needs_data
+def test_a_log_with_one_imu_sample_is_refused_by_every_command(tmp_path):
+    """Session 4, T10: 4096 bytes zeroed after the first IMU record leave test.BIN one sample
+    per IMU: fuse and sweep stopped on an internal error (NaN rate), calibrate on a division
+    by zero, export and report wrote it, info said "rate_hz": 0.0. Now every command refuses
+    it as it refuses a one-row CSV, naming the damage."""
+    raw = bytearray((FLIGHT / "test.BIN").read_bytes())
+    raw[5313:5313 + 4096] = bytes(4096)
+    log = tmp_path / "one.BIN"
+    log.write_bytes(bytes(raw))
+    for args in (["fuse"], ["fuse", "--method", "smoother"], ["calibrate"], ["sweep"],
+                 ["drift"], ["info", "--json"], ["export", "-o", str(tmp_path / "o.csv")],
+                 ["report", "-o", str(tmp_path / "o.html")]):
+        r = run_here(args[0], str(log), *args[1:], check=False)
+        assert r.returncode == 2, (args, r.stderr)
+        assert "one.BIN: 1 sample(s): at least 2 are needed" in r.stderr, (args, r.stderr)
+        assert "internal error" not in r.stderr
+        assert "4094 bytes without a record header skipped" in r.stderr, (args, r.stderr)
+    assert not (tmp_path / "o.csv").exists() and not (tmp_path / "o.html").exists()
+
+
+def test_an_unknown_source_rate_is_null_in_json():
+    """docs/conventions.md §3.7: a rate that is not known (a flight-log source with fewer
+    than two samples) is null in info's JSON, never 0.0."""
+    from imucal.logs.common import describe_stream
+
+    from imucal.logs.common import Source
+
+    rate, _, _ = describe_stream(np.array([81.79]))
+    assert rate == 0.0  # what the stream's figures hold internally
+    src = Source(topic="IMU", instance=0, names=("IMU",), samples=1, rate_hz=rate,
+                    accel=True, gyro=True, temperature=True, duration_s=0.0, gaps=0)
+    assert src.to_json()["rate_hz"] is None
+    src.samples, src.rate_hz = 2, 400.0
+    assert src.to_json()["rate_hz"] == 400.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import asdict
 from pathlib import Path
@@ -104,7 +105,7 @@ def _add_data(info: dict, data: ImuData) -> None:
     info.update(
         samples=data.n,
         duration_s=data.duration_s,
-        rate_hz=data.rate_hz,
+        rate_hz=data.rate_hz if math.isfinite(data.rate_hz) and data.rate_hz > 0 else None,
         nominal_rate_hz=data.config.rate_hz if data.config else None,
         dropped=data.dropped,
         lost_before=data.lost_before,

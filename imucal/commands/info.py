@@ -156,7 +156,8 @@ def _print_sources(log: dict) -> None:
     for s in log["sources"]:
         mark = " ◀" if s == chosen else ""
         t.add_row("+".join(s["names"]) + mark, "-" if s["instance"] is None else
-                  str(s["instance"]), str(s["samples"]), f"{s['rate_hz']:.1f}",
+                  str(s["instance"]), str(s["samples"]),
+                  "-" if s["rate_hz"] is None else f"{s['rate_hz']:.1f}",
                   f"{s['duration_s']:.2f}", str(s["gaps"]), "yes" if s["temperature"] else "no",
                   s["device_id"] or "-")
     console.print(t)

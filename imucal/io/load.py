@@ -70,7 +70,7 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
             raise ImucalError(no_samples_reason(session, path))
         return _enough(data, path), session
     if kind != "csv":
-        return read_log(path, sel, kind), None
+        return _enough_log(read_log(path, sel, kind), path), None
     return plausible_csv(_enough(read_imu_csv(path, units), path), path, units), None
 
 
@@ -249,6 +249,18 @@ heated boards hold 45–85 °C; nothing logs −100 or 200 °C and keeps measuri
 
 def _enough(data: ImuData, path: Path) -> ImuData:
     _check_enough(data.n, path)
+    return data
+
+
+def _enough_log(data: ImuData, path: Path) -> ImuData:
+    """:func:`_enough` for a flight log, which damage may leave with one sample (it is
+    refused as a one-row CSV is, the damage named: the command's warnings are not reached)."""
+    if data.n < MIN_SAMPLES:
+        damage = (data.log_info or {}).get("warnings") or []
+        why = f" — {damage[0]}" + (f" (and {len(damage) - 1} more)" if len(damage) > 1 else "") \
+            if damage else ""
+        raise ImucalError(f"{path.name}: {data.n} sample(s): at least {MIN_SAMPLES} are needed "
+                          f"(a sample rate needs two){why}")
     return data
 
 

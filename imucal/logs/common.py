@@ -80,7 +80,10 @@ class Source:
 
     def to_json(self) -> dict:
         return {"topic": self.topic, "instance": self.instance, "names": list(self.names),
-                "samples": self.samples, "rate_hz": self.rate_hz, "accel": self.accel,
+                "samples": self.samples,
+                # unknown (fewer than 2 samples): null, not 0 (docs/conventions.md §3.7)
+                "rate_hz": self.rate_hz if math.isfinite(self.rate_hz) and self.rate_hz > 0
+                else None, "accel": self.accel,
                 "gyro": self.gyro, "temperature": self.temperature,
                 "duration_s": self.duration_s, "gaps": self.gaps, "device_id": self.device_id}
 
