@@ -1,5 +1,6 @@
 """The contract CSV layer: column matching, every unit option, and refusals with line numbers."""
 
+import json
 import math
 
 import numpy as np
@@ -130,3 +131,56 @@ def test_attitude_csv_round_trip(tmp_path):
     assert np.allclose(q2, q, rtol=0, atol=1e-8)  # %.9g
     with pytest.raises(ImucalError, match="attitude CSV lacks column"):
         read_attitude_csv(write(tmp_path / "bad.csv", "t,roll_deg\n0,1\n"))
+
+
+def _rows(n: int) -> list[str]:
+    return [f"{k * 0.01:.6f},0.1,0.2,9.8,0.001,0.002,0.003,25.0211765\n" for k in range(n)]
+
+
+def test_a_last_line_without_its_newline_is_dropped_and_named(tmp_path):
+    """Session 4, T11: a CSV cut while being written ends inside a row; its temperature
+    25.0211765 cut to "2" was read as 2 °C, silently. The row is dropped with a warning (in
+    --json too); a file that ends with its newline keeps every row."""
+    from conftest import run_here
+
+    whole = tmp_path / "whole.csv"
+    whole.write_text("t,ax,ay,az,gx,gy,gz,temp\n" + "".join(_rows(300)))
+    cut = tmp_path / "cut.csv"
+    cut.write_text("t,ax,ay,az,gx,gy,gz,temp\n" + "".join(_rows(300)) + "3.000000,0.1,0.2,9.8,"
+                   "0.001,0.002,0.003,2")
+    d = read_imu_csv(whole)
+    assert d.n == 300 and not d.load_warnings
+    d = read_imu_csv(cut)
+    assert d.n == 300 and d.temp is not None and d.temp.min() == pytest.approx(25.0211765)
+    assert len(d.load_warnings) == 1 and "ends inside a line" in d.load_warnings[0]
+    assert "'3.000000,0.1,0.2,9.8,0.001,0.002,0.003,2'" in d.load_warnings[0]
+    r = run_here("fuse", str(cut), "--json")
+    out = json.loads(r.stdout)
+    assert out["samples"] == 300 and "ends inside a line" in out["warnings"][0]
+    assert "warning: cut.csv: the file ends inside a line" in r.stderr
+    # a reference cut the same way: its last row dropped too, said in --json
+    ref = tmp_path / "ref.csv"
+    ref.write_text("t,qw,qx,qy,qz\n" + "".join(f"{k * 0.01:.6f},1,0,0,0\n" for k in range(300))
+                   + "3.0,0.7")
+    r = run_here("fuse", str(whole), "--reference", str(ref), "--json")
+    out = json.loads(r.stdout)
+    assert any(w.startswith("ref.csv: the file ends inside a line") for w in out["warnings"])
+    # a cut header-and-one-row file: nothing left, refused with the reason
+    one = tmp_path / "one.csv"
+    one.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0")
+    with pytest.raises(ImucalError, match="no data rows .*ends inside a line"):
+        read_imu_csv(one)
+
+
+def test_a_byte_that_is_not_utf8_is_named_by_its_line(tmp_path):
+    """T11 (minor): pandas named "position 0" of its own buffer; the line is named."""
+    body = "t,ax,ay,az,gx,gy,gz\n" + "".join(r[: r.rindex(",")] + "\n" for r in _rows(3000))
+    raw = bytearray(body.encode())
+    lines = body.splitlines(keepends=True)
+    at = sum(len(x) for x in lines[:1625]) + 3  # on line 1626
+    raw[at] = 0xFF
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(ImucalError, match=r"bad.csv: line 1626 holds a byte that is not UTF-8 "
+                       rf"text \(0xff at byte {at}\)"):
+        read_imu_csv(bad)

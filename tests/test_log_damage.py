@@ -364,9 +364,7 @@ def test_a_log_with_one_imu_sample_is_refused_by_every_command(tmp_path):
 def test_an_unknown_source_rate_is_null_in_json():
     """docs/conventions.md §3.7: a rate that is not known (a flight-log source with fewer
     than two samples) is null in info's JSON, never 0.0."""
-    from imucal.logs.common import describe_stream
-
-    from imucal.logs.common import Source
+    from imucal.logs.common import Source, describe_stream
 
     rate, _, _ = describe_stream(np.array([81.79]))
     assert rate == 0.0  # what the stream's figures hold internally

@@ -196,7 +196,14 @@ def load_reference(data: ImuData, reference: Path | None):
         if q is not None:  # a damaged session may have lost some of its truth
             _coverage(data, q, f"{data.name}'s ground truth")
         return q
-    t_ref, q_ref = read_reference_csv(reference)
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:  # a reference cut short: its last
+        warnings.simplefilter("always")                   # row dropped, said once, in --json too
+        t_ref, q_ref = read_reference_csv(reference)
+    for w in caught:
+        warn(str(w.message))
+        data.load_warnings.append(str(w.message))
     q = reference_on(data, t_ref, q_ref, reference.name)
     _coverage(data, q, reference.name)
     return q

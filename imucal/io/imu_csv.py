@@ -90,7 +90,10 @@ class CsvUnits:
                 "counts": mpu6050.gyro_scale(self.gyro_range)}[self.gyro_unit]
 
 
-def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.DataFrame, dict]:
+def _read_table(path: Path, required: tuple[str, ...], what: str
+                ) -> tuple[pd.DataFrame, dict, str | None]:
+    """The table, its columns by lower-case name, and the warning when the file's last line
+    was dropped as cut short (:func:`_cut_last_line`)."""
     import pandas as pd
 
     if not path.exists():
@@ -104,7 +107,9 @@ def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.Da
         df = pd.read_csv(path, sep=",", skipinitialspace=True, comment="#")
     except pd.errors.EmptyDataError:
         raise ImucalError(f"{path}: no header row; expected columns {', '.join(required)}") from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        raise ImucalError(_undecodable(path, exc)) from None
+    except pd.errors.ParserError as exc:
         import re
 
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -131,10 +136,64 @@ def _read_table(path: Path, required: tuple[str, ...], what: str) -> tuple[pd.Da
             f"{path.name}: {what} CSV lacks column(s) {', '.join(missing)} "
             f"(has: {', '.join(cols) or 'none'}); the header must name {', '.join(required)}"
         )
+    cut = _cut_last_line(path) if len(df) else None
+    if cut is not None:  # a file cut while being written: its last row is not whole
+        df = df.iloc[:-1]
     if len(df) == 0:
-        raise ImucalError(f"{path.name}: the CSV has a header but no data rows")
+        raise ImucalError(f"{path.name}: the CSV has a header but no data rows"
+                          + (f" ({cut})" if cut else ""))
     _check_short_rows(df, cols, required, path)
-    return df, cols
+    return df, cols, cut
+
+
+TAIL_BYTES = 1 << 16
+"""How much of a CSV's end is read to find its last line (a line longer than this is not a
+row of samples)."""
+
+
+def _cut_last_line(path: Path) -> str | None:
+    """A warning when the file's last line has no newline and holds a row (not blank, not a
+    comment): a file cut while being written (a logger killed, a copy interrupted) ends
+    inside a row, whose last number may be cut short ("25.0211765" → "2") and would be read
+    as a value; None when the file ends with a newline."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        f.seek(max(0, size - TAIL_BYTES))
+        tail = f.read()
+    if not tail or tail.endswith((b"\n", b"\r")):
+        return None
+    last = tail.rsplit(b"\n", 1)[-1].decode("utf-8", errors="replace")
+    if not last.split("#", 1)[0].strip():
+        return None
+    shown = last if len(last) <= 60 else last[:57] + "…"
+    return (f"{path.name}: the file ends inside a line (no newline after {shown!r}): cut short "
+            "while being written? That last row was dropped; if it is whole, end the file with "
+            "a newline")
+
+
+def _undecodable(path: Path, exc: UnicodeDecodeError) -> str:
+    """The error for a byte that is not UTF-8, naming its line (pandas names a position in
+    its own buffer): the file decoded a block at a time until the byte."""
+    import codecs
+
+    dec = codecs.getincrementaldecoder("utf-8")()
+    line, offset = 1, 0
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            try:
+                dec.decode(block)
+            except UnicodeDecodeError as e:
+                # e.object: the block after what the decoder held back from the one before
+                # (a partial sequence, no newline in it)
+                data = bytes(e.object)
+                line += data.count(b"\n", 0, e.start)
+                at = offset - (len(data) - len(block)) + e.start
+                return (f"{path.name}: line {line} holds a byte that is not UTF-8 text "
+                        f"(0x{data[e.start:e.start + 1].hex()} at byte {at}): a binary file, or "
+                        "a copy damaged there; fix or remove that line (imucal reads UTF-8 CSV)")
+            line += block.count(b"\n")
+            offset += len(block)
+    return f"{path.name}: not a readable CSV ({exc.reason})"
 
 
 def _raw_rows(path: Path, row: int) -> tuple[int, list[str]] | None:
@@ -225,7 +284,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     units.check()
     frd = _frd_header(path)
     suffix = FRD_SUFFIX if frd else ""
-    df, cols = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU")
+    df, cols, cut = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU")
     t = _numeric(df, cols, "t", path)
     check_time(t, path)
     fa, fg = units.accel_factor(), units.gyro_factor()
@@ -243,7 +302,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     return ImuData(t=t - t[0], accel=accel, gyro=gyro, temp=temp, rate_hz=rate, source="csv",
                    name=path.name, gaps=gaps, notes=[FRD_CSV_NOTE] if frd else [],
                    frame_note=_frd_frame_note() if frd else None,
-                   t0_s=float(t[0]) if len(t) else 0.0)
+                   t0_s=float(t[0]) if len(t) else 0.0, load_warnings=[cut] if cut else [])
 
 
 def _frd_frame_note() -> str:
@@ -279,7 +338,13 @@ def read_reference_csv(path: str | Path, what: str = "reference",
     """A reference (ground-truth) CSV: t (s) and q N×4 (scalar first, sensor→world); other
     columns are ignored. ``what`` names the kind of file in errors."""
     path = Path(path)
-    df, cols = _read_table(path, ("t", "qw", "qx", "qy", "qz"), what)
+    df, cols, cut = _read_table(path, ("t", "qw", "qx", "qy", "qz"), what)
+    if cut:
+        import warnings
+
+        from imucal.errors import ImucalWarning
+
+        warnings.warn(cut, ImucalWarning, stacklevel=2)
     t = _numeric(df, cols, "t", path)
     check_time(t, path)
     q = np.stack([_numeric(df, cols, c, path) for c in ("qw", "qx", "qy", "qz")], axis=-1)
