@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_here
 
 from imucal.analysis.fuse import check_reference_time_unit
 from imucal.errors import ImucalError
@@ -28,8 +27,7 @@ def flight(tmp_path_factory) -> Path:
 
 
 def fuse_json(*args) -> tuple[int, dict | None, str]:
-    r = subprocess.run([sys.executable, "-m", "imucal", "fuse", *map(str, args), "--json"],
-                       capture_output=True, text=True, timeout=300)
+    r = run_here("fuse", *map(str, args), "--json", check=False)
     return r.returncode, (json.loads(r.stdout) if r.returncode == 0 else None), r.stderr
 
 
