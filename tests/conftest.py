@@ -104,13 +104,21 @@ def run_here(*args: str, check: bool = True, stdin: str | None = None) -> subpro
     As strict as a subprocess about what reaches the user: Python's sys.stdout/stderr and the
     file descriptors 1 and 2 (what C code writes) are both captured; stdin is empty (CI has
     none); IMUCAL_DEBUG is unset; warnings start from Python's default filters with nothing
-    shown yet, as in a new process, and the boundary's warning hook is undone afterwards."""
+    shown yet, as in a new process, and the boundary's warning hook is undone afterwards.
+    COLUMNS, which Rich reads when a process creates the commands' consoles, sets their width
+    for the run as it would in a new process (a test's monkeypatch.setenv("COLUMNS", ...))."""
     import contextlib
     import io
     import tempfile
     import warnings
 
     from imucal.cli import main
+    from imucal.commands import common
+
+    columns = os.environ.get("COLUMNS", "")
+    consoles = [(c, c._width) for c in (common.console, common.err_console)]
+    for c, _ in consoles:
+        c._width = int(columns) if columns.isdigit() else None
 
     argv, environ_debug = sys.argv, os.environ.pop("IMUCAL_DEBUG", None)
     streams = {name: io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="backslashreplace",
@@ -145,6 +153,8 @@ def run_here(*args: str, check: bool = True, stdin: str | None = None) -> subpro
                     code = 1
     finally:
         sys.argv = argv
+        for c, width in consoles:
+            c._width = width
         if environ_debug is not None:
             os.environ["IMUCAL_DEBUG"] = environ_debug
         os.dup2(saved_fds[0], 1)

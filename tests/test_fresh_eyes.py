@@ -4,7 +4,7 @@ outputs across commands): each reproduced as a user runs the CLI."""
 import json
 
 import pytest
-from conftest import ROOT, assert_one_line_error, make_session, run_cli, run_here, run_in_process
+from conftest import ROOT, assert_one_line_error, make_session, run_here, run_in_process
 
 MULTI = ROOT / "sample_logs" / "multi_position.mcap"
 STATIC = ROOT / "sample_logs" / "static.mcap"
@@ -125,11 +125,11 @@ def test_the_batch_table_is_whole_at_80_columns(monkeypatch, command):
     cell, an axis a line, and every number is printed whole."""
     monkeypatch.setenv("COLUMNS", "80")
     files = [ROOT / "sample_logs" / n for n in ("multi_position.mcap", "six_position.mcap")]
-    proc = run_cli("batch", command, *files, "--workers", "0")
+    proc = run_here("batch", command, *files, "--workers", "0")
     table = [ln for ln in proc.stdout.splitlines() if ln[:1] in "┏┃┡│└"]
     assert table and all(len(ln) <= 80 for ln in table), proc.stdout
     assert "…" not in proc.stdout
-    doc = json.loads(run_cli("batch", command, *files, "--workers", "0", "--json").stdout)
+    doc = json.loads(run_here("batch", command, *files, "--workers", "0", "--json").stdout)
     from imucal.batch.summary import display_columns
 
     cells = {c.strip(" │!") for ln in table for c in ln.split("│")}
@@ -401,7 +401,7 @@ def test_the_batch_report_table_fits_80_columns_with_its_long_names(monkeypatch,
     fold at 80 columns, the numbers stay whole."""
     monkeypatch.setenv("COLUMNS", "80")
     files = [ROOT / "sample_logs" / n for n in ("static.mcap", "flight.mcap")]
-    proc = run_cli("batch", "report", *files, "--workers", "0", "--report-dir",
+    proc = run_here("batch", "report", *files, "--workers", "0", "--report-dir",
                    tmp_path / "r")
     table = [ln for ln in proc.stdout.splitlines() if ln[:1] in "┏┃┡│└"]
     assert table and all(len(ln) <= 80 for ln in table), proc.stdout
