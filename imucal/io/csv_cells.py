@@ -113,13 +113,19 @@ def _split4(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _integer_zone(w: np.ndarray, ip: np.ndarray, neg: np.ndarray) -> None:
     """Words 0-2: the sign and the integer part ip (float64 integers below 10⁹) without its
     leading zeros (at least one digit)."""
+    sign = np.where(neg, _MINUS, np.uint32(0))
+    if not (ip >= 1e4).any():  # the usual block: at most four integer digits
+        w[0] = sign
+        w[1] = 0
+        np.take(_LEAD_ONE, ip.astype(np.int32), out=w[2])
+        return
     i0 = np.floor(ip / 1e8)
     i1, i2 = _split4(ip - i0 * 1e8)
     has0 = i0 > 0
     i0 += 48
     i0 *= 1 << 24
     w[0] = np.where(has0, i0, 0.0)
-    w[0] |= np.where(neg, _MINUS, np.uint32(0))
+    w[0] |= sign
     j = i1.astype(np.int32)
     j[has0] += 10000
     np.take(_LEAD_FULL, j, out=w[1])
@@ -172,8 +178,8 @@ def _general9(x: np.ndarray, w: np.ndarray, bad: np.ndarray) -> None:
     a = np.abs(x)
     ok = (a >= 1e-280) & (a <= 1e280)  # neither zero nor not finite
     zero = a == 0
-    bad |= ~ok & ~zero & np.isfinite(a)
     if not ok.all():
+        bad |= ~ok & ~zero & np.isfinite(a)
         a[~ok] = 1.0
     e = np.log10(a)
     np.floor(e, out=e)
@@ -181,7 +187,7 @@ def _general9(x: np.ndarray, w: np.ndarray, bad: np.ndarray) -> None:
     k = 8 - e
     np.clip(k, 0, 22, out=k)
     s = a * _P10F[k]
-    redo = np.flatnonzero((e > 8) | (e < -14) | (s >= 1e9) | (s < 1e8))
+    redo = np.flatnonzero((e > 8) | (e < -14) | (s >= 1e9) | (s < 1e8))  # (k clipped: redo)
     m_redo = None
     if redo.size:  # the exponent corrected, or a scale that divides: the kernel's loop
         ar, er = a[redo], e[redo]
@@ -249,15 +255,16 @@ def value_cells(x: np.ndarray, kind: int, blank: bool) -> tuple[np.ndarray, np.n
     w = np.empty((7, x.size), np.uint32)
     bad = np.zeros(x.size, bool)
     (_fixed6 if kind == FIXED6 else _general9)(x, w, bad)
-    inf = np.isinf(x)
-    nan = np.isnan(x)
-    if inf.any() or nan.any():
+    if not np.isfinite(x).all():
+        inf = np.isinf(x)
+        nan = np.isnan(x)
         w[:, inf | nan] = 0
         if not blank:
             w[0, nan], w[1, nan] = _NAN
             w[0, inf], w[1, inf] = _INF
             w[0, inf & (x < 0)] |= _MINUS
-    w[:, bad] = 0
+    if bad.any():
+        w[:, bad] = 0
     return w, bad
 
 
