@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import inspect
 import os
@@ -12,7 +13,7 @@ from typing import Any
 import typer
 
 from imucal import __version__
-from imucal.errors import ImucalError, Interrupted
+from imucal.errors import ImucalError, Interrupted, OutputPipeClosed
 
 HELP = ("Record, calibrate and characterise MPU-6050 accelerometer + gyroscope sensors, and "
         "reconstruct attitude from the logs. Start with `imucal simulate flight -o flight.mcap` "
@@ -87,10 +88,12 @@ def _command_infos(application: typer.Typer) -> Iterator[Any]:
 
 def _interruptible(application: typer.Typer) -> None:
     """Ctrl-C inside a command reaches the error boundary as :class:`Interrupted` (Typer would
-    turn a KeyboardInterrupt into a silent exit 130): every command, those of groups too."""
+    turn a KeyboardInterrupt into a silent exit 130), and a write to a pipe whose reader has
+    gone as :class:`OutputPipeClosed` (click would end with exit code 1): every command, those
+    of groups too."""
     import functools
 
-    from imucal.errors import Interrupted
+    from imucal.errors import Interrupted, OutputPipeClosed, is_closed_pipe
 
     for info in _command_infos(application):
         callback = info.callback
@@ -103,6 +106,10 @@ def _interruptible(application: typer.Typer) -> None:
                 return _callback(*args, **kwargs)
             except KeyboardInterrupt:
                 raise Interrupted() from None
+            except OSError as exc:
+                if is_closed_pipe(exc):
+                    raise OutputPipeClosed() from None
+                raise
 
         run.imucal_interruptible = True  # type: ignore[attr-defined]
         info.callback = run
@@ -323,6 +330,25 @@ def _interrupted(kept: str) -> None:
     sys.exit(130)
 
 
+CLOSED_PIPE_EXIT = 141
+"""Exit code when the reader of imucal's output closed the pipe (`imucal export X -o
+/dev/stdout | head`): 128 + SIGPIPE, what a shell reports for cat, seq or grep cut off the same
+way, so a script with `set -o pipefail` sees imucal as it sees them (the output was not all
+read), and nothing is printed: the reader stopped on purpose, it is not an error to word.
+(Exit 0 would call a cut-off export complete.) Outputs to files are cleaned up as on any other
+error before the exit (no half-written file stays)."""
+
+
+def _closed_pipe() -> None:
+    """End quietly after the reader closed the pipe: stdout is pointed at /dev/null first, so
+    that the interpreter's last flush of the lost bytes does not fail with its own message."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    sys.exit(CLOSED_PIPE_EXIT)
+
+
 def _caused_by_interrupt(exc: BaseException) -> bool:
     seen = 0
     cause: BaseException | None = exc
@@ -372,16 +398,20 @@ def main() -> None:
         sys.exit(2)
     except (KeyboardInterrupt, Interrupted) as exc:
         _interrupted(getattr(exc, "kept", ""))
-    except BrokenPipeError:
-        sys.exit(0)
+    except (BrokenPipeError, OutputPipeClosed):
+        _closed_pipe()
     except MemoryError:
         print("imucal: error: out of memory; process a shorter session or fewer samples",
               file=sys.stderr)
         sys.exit(1)
     except OSError as exc:
+        from imucal.errors import is_closed_pipe
+        from imucal.io.output import describe_os_error
+
+        if is_closed_pipe(exc):
+            _closed_pipe()
         if debug:
             raise
-        from imucal.io.output import describe_os_error
 
         print(f"imucal: error: {_one_line(describe_os_error(exc))}", file=sys.stderr)
         sys.exit(2)

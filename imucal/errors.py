@@ -24,6 +24,22 @@ class Interrupted(BaseException):
         self.kept = kept
 
 
+class OutputPipeClosed(BaseException):
+    """The reader of a pipe imucal writes to has gone (`imucal export X -o /dev/stdout |
+    head`): the error boundary ends quietly with exit code 141 (imucal/cli.py). A
+    BaseException, so that click, which ends a command on a broken pipe with exit code 1 of
+    its own, and any ``except Exception`` leave it to the boundary."""
+
+
+def is_closed_pipe(exc: BaseException) -> bool:
+    """An error writing to a pipe whose reader has gone (``imucal export … -o /dev/stdout |
+    head``): not the user's error, and no output of imucal's is at stake."""
+    import errno
+
+    return isinstance(exc, OSError) and (isinstance(exc, BrokenPipeError)
+                                         or exc.errno == errno.EPIPE)
+
+
 NOTHING_HALF_WRITTEN = ("no output is left half-written: each one is renamed into place only "
                         "when complete")
 """What every command keeps when interrupted, unless it says more (imucal.io.output)."""

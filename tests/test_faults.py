@@ -732,3 +732,31 @@ def test_text_capture_uses_a_sequence_column_and_survives_mixed_layouts():
     mixed[50:60] = ["\t".join(x.split("\t")[:6]) + "\r\n" for x in mixed[50:60]]  # 6 fields
     raw, counter, src = _text_capture(mixed)  # used to die: "inhomogeneous" array
     assert len(raw) == 190 and src.bad_lines == 10
+
+
+@pytest.mark.parametrize("args", [
+    ("export", "sample_logs/static.mcap", "-o", "/dev/stdout"),
+    ("info", "sample_logs/flight.mcap"),
+    ("info", "sample_logs/flight.mcap", "--json"),
+    ("drift", "sample_logs/static.mcap", "--json"),
+], ids=["export-stdout", "info", "info-json", "drift-json"])
+def test_a_closed_stdout_pipe_ends_quietly_with_the_sigpipe_status(args, tmp_path):
+    """Leftover: `imucal export X -o /dev/stdout | head` ended with "imucal: error:
+    /dev/stdout: Broken pipe" (exit 2), and Rich's tables and click ended such a run with exit
+    code 1 of their own. A reader that closes the pipe now ends imucal quietly with 141
+    (128 + SIGPIPE, what a shell reports for cat or seq cut off by `head`: docs/conventions.md
+    §3): nothing on stderr, no traceback."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    env = {k: v for k, v in os.environ.items() if k != "IMUCAL_DEBUG"}
+    args = tuple(str(ROOT / a) if a.startswith("sample_logs/") else a for a in args)
+    proc = subprocess.Popen([sys.executable, "-m", "imucal", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before imucal writes a byte
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141, err
+    assert "Broken pipe" not in err and "Traceback" not in err and "error" not in err, err

@@ -21,7 +21,18 @@ if TYPE_CHECKING:
     from imucal.io.imu_data import ImuData
     from imucal.session.model import Session
 
-console = Console(highlight=False, soft_wrap=True)
+class _Console(Console):
+    """Rich's console, but a closed stdout pipe (`imucal info X | head -1`) goes to the error
+    boundary as every other closed pipe does (imucal/cli.py: quiet, exit code 141), where Rich
+    would end the process with exit code 1 of its own."""
+
+    def on_broken_pipe(self) -> None:
+        from imucal.errors import OutputPipeClosed
+
+        raise OutputPipeClosed()
+
+
+console = _Console(highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, highlight=False)
 
 InputPath = Annotated[

@@ -26,7 +26,7 @@ import uuid
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
-from imucal.errors import ImucalError
+from imucal.errors import ImucalError, is_closed_pipe
 
 
 def _identity(path: Path) -> tuple[int, int] | None:
@@ -300,6 +300,8 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
         try:
             yield path
         except OSError as exc:
+            if is_closed_pipe(exc):  # the reader stopped (`| head`): the CLI ends quietly
+                raise
             raise ImucalError(describe_os_error(exc, path)) from None
         return
     tmp = temporary_name(path)
