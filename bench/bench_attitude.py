@@ -205,6 +205,14 @@ def _coverage(r, t: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
     return float(np.mean(e <= 2.0 * sg)), int(np.sum(e[-1] <= 2.0 * sg[-1]))
 
 
+def _yaw_sigma_deg(r, t: np.ndarray) -> float:
+    """The heading's 1σ the filter's own bias σ implies at the end: ∫ σ dt (the bias error
+    held, so the integral adds linearly; σ the RMS of the three axes, as the vertical one is
+    a mix of them), deg — a yardstick for the yaw differences between two filters."""
+    sg = np.sqrt(np.mean(np.square(np.asarray(r.bias_sigma)), axis=1))
+    return float(np.degrees(np.sum(0.5 * (sg[1:] + sg[:-1]) * np.diff(t))))
+
+
 def _oracle_yaw_deg(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray) -> float:
     """The quaternion filter's yaw drift given the simulator's true bias (no estimate): what
     the rest of the yaw error (the attitude's own, the gyro's random walk and the Earth's rate,
@@ -229,6 +237,7 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
                   _right_or_abstains(r, d.t, truth_bias))
         if m == "quaternion":
             row["coverage"] = _coverage(r, d.t, truth_bias)
+            row["yaw_sigma"] = _yaw_sigma_deg(r, d.t)
     row["oracle"] = _oracle_yaw_deg(d, q_true, truth_bias) if oracle else None
     return row
 
@@ -269,13 +278,15 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
     print("quaternion filter per case: yaw drift against VQF's"
           + (" and the same filter's with the true bias (the floor a bias estimate is judged "
              "against)" if rows[0][1]["oracle"] is not None else "")
-          + "; its bias σ against its error (samples × axes after 10 s within 2σ; axes of "
-          "the final estimate, fuse --json's final and final_sigma, within 2σ)")
+          + "; the heading's 1σ its bias σ implies (∫σ dt); its bias σ against its error "
+          "(samples × axes after 10 s within 2σ; axes of the final estimate, fuse --json's "
+          "final and final_sigma, within 2σ)")
     for name, row in rows:
         cov, end = row["coverage"]
         orc = f", true-bias {row['oracle']:6.2f}°" if row["oracle"] is not None else ""
         print(f"  {name[:28]:28s} yaw {row['quaternion'][1]:6.2f}° vs VQF {row['vqf'][1]:6.2f}°"
-              f"{orc}; within 2σ: {100 * cov:5.1f} % of samples, final {end}/3 axes")
+              f"{orc}, 1σ from the bias σ {row['yaw_sigma']:6.2f}°; within 2σ: "
+              f"{100 * cov:5.1f} % of samples, final {end}/3 axes")
     covs = [row["coverage"] for _, row in rows]
     print(f"  coverage: {100 * np.mean([c[0] for c in covs]):.1f} % of samples, final estimate "
           f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
