@@ -295,11 +295,15 @@ def test_quaternion_filter_kernel_equals_reference():
         if fixed is None:  # rest at the start is used; the steady turn is not
             assert fast.rest[:400].any() and not fast.rest[1100 + 200:1500].any()
             assert fast.turning[1200:1500].all() and not fast.turning[:500].any()
-            # the turn's bias updates before it was confirmed are taken back (seen without the
-            # temperature, whose coefficient moves the bias with θ)
+            # the turn's bias updates before it was confirmed are taken back, and those of the
+            # one to two lookbacks (2·disturbance_tau_s) before the condition held, whose
+            # average lags (seen without the temperature, whose coefficient moves the bias)
             const = run_quaternion_filter(g, a, t, q0, s, b0, s0, fixed)
             k0 = 1100 + int(np.argmax(const.turning[1100:]))
-            assert np.array_equal(const.bias[1490], const.bias[k0 - 1])
+            lb = 2.0 * s.disturbance_tau_s / 0.01
+            back = [j for j in range(k0 - int(2 * lb) - 25, k0 - int(lb) + 25)
+                    if np.array_equal(const.bias[1490], const.bias[j])]
+            assert back and not np.array_equal(const.bias[1490], const.bias[k0 - 1])
 
 
 def test_bias_estimate_within_truth_on_a_flight(flight):

@@ -43,25 +43,27 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          turning is steady, but its rate is far from the bias and fails the gate: the filter
          abstains instead of learning the turn rate as bias.
      The bias σ over time is √diag of the bias's covariance, [I, θI]·P·[I, θI]ᵀ.
-  5. coordinated turns are left out: a turn banked φ reads g/cos φ along the body z axis, so
-     the accelerometer alone would call it level. While the accelerometer's norm averaged over
+  5. coordinated turns are left out: a turn banked φ reads g/cos φ along the body z axis, so the
+     accelerometer alone would call it level. While the accelerometer's norm averaged over
      ``disturbance_tau_s`` exceeds the gravity seen when still by ``disturbance_mps2`` and the
      rate about the vertical exceeds ``turn_rate_dps`` (a miscalibrated accelerometer's norm
      changes with tilt, not with turning about the vertical), for ``disturbance_min_s``, the
-     low-pass is
-     set back to its state when the norm left g, and it, the correction and the motion bias
-     updates pause while the gyro carries the attitude — for at most ``disturbance_max_s``,
-     after which the accelerometer is trusted again. Back-and-forth motion does not trigger it
-     (its norm keeps coming back to g; it averages out in frame I). What the bias learnt since
-     the norm left g is taken back with the low-pass (it came from the turn's accelerometer);
-     until the turn is confirmed or the condition ends the estimate reported (and its σ) is
-     the one from before it (what it learnt meanwhile is kept only if no turn is confirmed);
-     after the turn the motion updates wait ``turn_settle_s`` (the correction then is the
-     drift the gyro accumulated over the turn coming back through the low-pass, not a rate).
-     So do they after a start without an alignment at rest (a recording, or the smoother's
-     backward pass, that starts in motion): the low-pass is forgetting a start taken from an
-     accelerometer that carries the motion, and learning that as bias gave the backward pass
-     up to 29 mrad/s of error near the flight's end.
+     low-pass is set back to its state when the norm left g, and it, the correction and the
+     motion bias updates pause while the gyro carries the attitude — for at most
+     ``disturbance_max_s``, after which the accelerometer is trusted again. Back-and-forth
+     motion does not trigger it (its norm keeps coming back to g; it averages out in frame I).
+     What the bias learnt since the norm left g is taken back with the low-pass (it came from
+     the turn's accelerometer), and so is what it learnt one to two lookbacks
+     (2·``disturbance_tau_s``) before, as the norm's average lags the roll-in; a condition back
+     within ``turn_rejoin_s`` of the last one's end (an onset that dips before it is confirmed)
+     keeps the first one's bias; until the turn is confirmed or the condition ends the estimate
+     reported (and its σ) is the one from before it (what it learnt meanwhile is kept only if no
+     turn is confirmed); after the turn the motion updates wait ``turn_settle_s`` (the
+     correction then is the drift the gyro accumulated over the turn coming back through the
+     low-pass, not a rate). So do they after a start without an alignment at rest (a recording,
+     or the smoother's backward pass, that starts in motion): the low-pass is forgetting a start
+     taken from an accelerometer that carries the motion, and learning that as bias gave the
+     backward pass up to 29 mrad/s of error near the flight's end.
 The attitude at sample k includes that sample's gyro and accelerometer readings.
 
 The compiled loop :func:`_run` (started by :func:`_init_state`, its whole state in one array)
@@ -157,6 +159,12 @@ class QuaternionFilterSettings:
     """Dips of the turn condition shorter than this do not end a turn, s (0: any dip does; on
     BROAD's hand-held translations a grace of 0.3 s already lets their norm swings add up to
     false turns)."""
+    turn_rejoin_s: float = 3.0
+    """A turn condition that comes back within this long after the last one ended keeps the
+    bias as it was before the first (what the bias learnt in between is taken back too if
+    the turn is then confirmed): a coordinated turn's onset often dips below the threshold
+    before the turn is confirmed, and the bias learnt from its accelerometer until the dip
+    was kept (a drone's x bias 1.1 mrad/s off after one turn), s (0: every one anew)."""
     turn_settle_s: float = 6.0
     """After a turn that was left out, the motion updates of the bias wait this long (the
     low-pass, held through the turn, is still taking in where the gyro carried the attitude:
@@ -175,7 +183,8 @@ _P0, _V, _W_MOTION, _W_VERT, _REST_CORR, _CLIP, _GATE2, _DIST, _G, _ESTIMATE = r
 _GATE_VAR, _DIST_MAX, _DIST_TAU, _DIST_MIN, _TURN, _GRACE, _SETTLE = 21, 22, 23, 24, 25, 26, 27
 _PC = 28
 _STEP_CAP = 29
-_N_COEF = 30
+_REJOIN = 30
+_N_COEF = 31
 
 
 @dataclass(frozen=True)
@@ -216,6 +225,7 @@ class QuaternionCoefficients:
     estimate_bias: bool
     tempco_p0: float = 0.0
     """Prior variance of the temperature coefficient states, (rad/s/°C)²."""
+    turn_rejoin_s: float = 0.0
     step_cap_s: float = math.inf
     """The longest interval a sample's rate is integrated over, s (timebase.step_cap: across
     a gap the rest of the interval is unmeasured rotation, not the sample's rate)."""
@@ -245,6 +255,7 @@ class QuaternionCoefficients:
             disturbance_tau_s=s.disturbance_tau_s,
             disturbance_min_s=s.disturbance_min_s, disturbance_max_s=s.disturbance_max_s,
             disturbance_grace_s=s.disturbance_grace_s, turn_settle_s=s.turn_settle_s,
+            turn_rejoin_s=max(s.turn_rejoin_s, 0.0),
             gravity_mps2=s.gravity_mps2,
             estimate_bias=s.bias_estimation,
             tempco_p0=math.radians(max(s.bias_tempco_dps_per_c, 0.0)) ** 2 / 3.0,
@@ -267,6 +278,7 @@ class QuaternionCoefficients:
         a[_GATE_VAR] = self.rest_gate_var
         a[_PC] = self.tempco_p0
         a[_STEP_CAP] = self.step_cap_s
+        a[_REJOIN] = self.turn_rejoin_s
         return a
 
 
@@ -393,7 +405,8 @@ _S1, _S2, _Y, _SN1, _SN2, _SNY = 50, 64, 78, 92, 106, 120
 _RG, _RS, _RA, _RSA, _RD = 134, 137, 140, 143, 146
 _REST_T, _STEADY_T, _DIST_T, _CALM_T, _WZ, _GREF, _TPREV = range(149, 156)
 _SNB, _SNP, _SETTLE_T, _RV = 156, 162, 198, 199  # snapshots of x (6) and P (36)
-STATE_SIZE = 202
+_LBA, _LBB, _LB_CLK = 202, 244, 286  # the bias 1-2 lookbacks before: x (6) and P (36) each
+STATE_SIZE = 287
 
 
 @njit(cache=True, nogil=True)
@@ -444,10 +457,14 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
         state[_RD + i] = acc0[i]
     state[_GREF] = coef[_G]
     state[_TPREV] = np.nan
+    state[_CALM_T] = np.inf  # no turn condition before the start
     for i in range(6):
         state[_SNB + i] = state[_BS + i]
     for i in range(36):
         state[_SNP + i] = state[_PS + i]
+    for i in range(42):
+        state[_LBA + i] = state[_BS + i]
+        state[_LBB + i] = state[_BS + i]
     state[_SETTLE_T] = np.inf if aligned else 0.0
     for i in range(3):  # the largest deviation the rest detector accepts, until measured
         state[_RV + i] = coef[_REST_GYR] ** 2 / 3.0
@@ -523,6 +540,13 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         rv[i] = state[_RV + i]
     for i in range(36):
         snapp[i] = state[_SNP + i]
+    lba = np.empty(42)  # the bias (x then P) one to two lookbacks ago, and one
+    lbb = np.empty(42)
+    for i in range(42):
+        lba[i] = state[_LBA + i]
+        lbb[i] = state[_LBB + i]
+    lb_clk = state[_LB_CLK]
+    lookback = 2.0 * coef[_DIST_TAU]
     xin = np.empty(m)
     H = np.empty((3, 3))  # H, e, w: set whole by each update before use
     e = np.empty(3)
@@ -592,10 +616,21 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 snap1[i] = s1[i]
                 snap2[i] = s2[i]
                 snapy[i] = y[i]
-            for i in range(6):
-                snapb[i] = x[i]
-                for j in range(6):
-                    snapp[6 * i + j] = P[i, j]
+            if calm_time >= coef[_REJOIN]:  # the bias's: unless the last one just ended,
+                for i in range(6):  # from one to two lookbacks before (the average's lag)
+                    snapb[i] = lba[i]
+                    for j in range(6):
+                        snapp[6 * i + j] = lba[6 + 6 * i + j]
+        elif dist_time == 0.0:  # no turn pending: the lookbacks move on
+            if lb_clk >= lookback:
+                for i in range(42):
+                    lba[i] = lbb[i]
+                for i in range(6):
+                    lbb[i] = x[i]
+                    for j in range(6):
+                        lbb[6 + 6 * i + j] = P[i, j]
+                lb_clk = 0.0
+            lb_clk += dt
         was = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
         calm_time = 0.0 if off_g else calm_time + dt
         # a turn stays one turn through dips shorter than disturbance_grace_s
@@ -748,6 +783,10 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
     for i in range(36):
         state[_SNP + i] = snapp[i]
     state[_SETTLE_T] = settle_time
+    for i in range(42):
+        state[_LBA + i] = lba[i]
+        state[_LBB + i] = lbb[i]
+    state[_LB_CLK] = lb_clk
     if n > 0:
         state[_TPREV] = t[n - 1]
 
@@ -788,12 +827,14 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     rest_time = 0.0
     steady_time = 0.0
     dist_time = 0.0
-    calm_time = 0.0
+    calm_time = math.inf
     wz = 0.0
     g_ref = c.gravity_mps2
     y = x0.copy()
     snap = (s1.copy(), s2.copy(), y.copy())
     snap_bias = (x.copy(), P.copy())
+    lb_a, lb_b = (x.copy(), P.copy()), (x.copy(), P.copy())  # one to two lookbacks ago, one
+    lb_clk = 0.0
     settle_time = math.inf if aligned else 0.0
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
                                  np.zeros(n, bool), np.zeros(n, bool))
@@ -833,7 +874,13 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         out.turning[k] = off_g
         if off_g and dist_time == 0.0:
             snap = (s1.copy(), s2.copy(), y.copy())
-            snap_bias = (x.copy(), P.copy())
+            if calm_time >= c.turn_rejoin_s:
+                snap_bias = (lb_a[0].copy(), lb_a[1].copy())
+        elif dist_time == 0.0:
+            if lb_clk >= 2.0 * c.disturbance_tau_s:
+                lb_a, lb_b = lb_b, (x.copy(), P.copy())
+                lb_clk = 0.0
+            lb_clk += dt
         window = (c.disturbance_min_s, c.disturbance_min_s + c.disturbance_max_s)
         was = window[0] <= dist_time <= window[1]
         calm_time = 0.0 if off_g else calm_time + dt
