@@ -115,3 +115,45 @@ def test_reference_on_the_csv_inputs_own_clock(tmp_path):
     write_reference_csv(off, data.t[k:] + 1000.0, data.truth_q[k:])
     r = run_here("fuse", str(late), "--reference", str(off), check=False)
     assert r.returncode == 2 and "input's own clock (t = 10.2453" in r.stderr, r.stderr
+
+
+def test_reference_clock_convention_is_the_default(tmp_path):
+    """Session 4, T19: the T9 fix chose the reference's clock by overlap alone, so a reference
+    following the documented convention (seconds from the first sample) that covers part of a
+    CSV whose t starts at 5 s was read on the CSV's clock, 5 s out of phase: 34.3° instead of
+    ≈ 2.9°, with only a coverage note. The convention is the default; the own clock is taken
+    when it fits clearly better, and either choice between overlapping readings is warned."""
+    from conftest import run_here
+
+    from imucal.io.imu_csv import write_imu_csv
+
+    data = load_imu(Path(__file__).resolve().parents[1] / "sample_logs" / "flight.mcap")
+    off5 = tmp_path / "off5.csv"  # the tester's input: the shipped flight with t + 5 s
+    write_imu_csv(off5, dataclasses.replace(data, t=data.t + 5.0))
+    k = int(np.searchsorted(data.t, 5.0))
+    zero_based, own_clock = tmp_path / "tie_ref.csv", tmp_path / "tie_ref_own.csv"
+    write_reference_csv(zero_based, data.t[k:], data.truth_q[k:])  # covers 5 … 30 s of 0 … 30
+    write_reference_csv(own_clock, data.t[k:] + 5.0, data.truth_q[k:])  # the same rows, CSV clock
+
+    def score(ref: Path) -> tuple[float, list[str]]:
+        r = run_here("fuse", str(off5), "--reference", str(ref), "--method", "quaternion",
+                     "--json")
+        out = json.loads(r.stdout)
+        return out["inclination_rmse_deg"], out["warnings"]
+
+    rmse, warnings = score(zero_based)
+    assert rmse < 3.5, (rmse, warnings)  # in phase (34.3° when read on the CSV's clock)
+    assert any("read as seconds from off5.csv's first sample (the documented convention"
+               in w and "subtract 5 from it" in w for w in warnings), warnings
+    rmse_own, warnings = score(own_clock)  # 83 % on the CSV's clock against 67 %: taken
+    assert rmse_own == pytest.approx(rmse, abs=1e-3), (rmse_own, rmse)
+    assert any("read on off5.csv's own clock" in w and "83.3 % that way, 66.7 %" in w
+               for w in warnings), warnings
+    # a full reference on either clock: no clock warning for the convention, one for the own
+    full0, full_own = tmp_path / "full0.csv", tmp_path / "full_own.csv"
+    write_reference_csv(full0, data.t, data.truth_q)
+    write_reference_csv(full_own, data.t + 5.0, data.truth_q)
+    (a, wa), (b, wb) = score(full0), score(full_own)
+    assert a == pytest.approx(b, abs=1e-3) and a < 3.0, (a, b)
+    assert not any("clock" in w or "convention" in w for w in wa), wa
+    assert any("own clock" in w for w in wb), wb

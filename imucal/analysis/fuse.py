@@ -426,14 +426,15 @@ def _calibration_check(data: ImuData, b: np.ndarray | None) -> list[str]:
 
 # ------------------------------------------------------------------------------ evaluation
 def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarray | None = None,
-                 name: str = "the reference"):
+                 name: str = "the reference", messages: list[str] | None = None):
     """Ground truth at the data's samples: the session's own, or a reference CSV interpolated
-    (slerp) onto the sample times. Returns N×4 with NaN rows where unknown, or None."""
+    (slerp) onto the sample times (its clock chosen by :func:`reference_clock`, which says so
+    in ``messages``). Returns N×4 with NaN rows where unknown, or None."""
     if t_ref is None:
         return data.truth_q
     t = data.t
     check_reference_time_unit(data, t_ref, name)
-    t_ref = reference_clock(data, np.asarray(t_ref, float), name)
+    t_ref = reference_clock(data, np.asarray(t_ref, float), name, messages)
     q_ref = np.asarray(q_ref, float)
     i = np.clip(np.searchsorted(t_ref, t) - 1, 0, len(t_ref) - 2)
     span = t_ref[i + 1] - t_ref[i]
@@ -444,26 +445,54 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
     return q
 
 
-def _overlap(a0: float, a1: float, b0: float, b1: float) -> float:
-    return max(0.0, min(a1, b1) - max(a0, b0))
+REFERENCE_CLOCK_MARGIN = 0.1
+"""The input's own clock is taken for a reference CSV only when the reference's times cover at
+least this fraction of the samples more on that clock than as seconds from the first sample."""
+
+REFERENCE_CLOCK_SLACK_S = 0.1
+"""An input whose own clock starts within this of 0 is read as starting at 0: the two readings
+of a reference then differ by less than a slow attitude changes (no clock note)."""
 
 
-def reference_clock(data: ImuData, t_ref: np.ndarray, name: str) -> np.ndarray:
-    """A reference's t on the data's (seconds from the first sample): an input whose own clock
-    does not start at 0 (a CSV, ``data.t0_s``; its t is re-zeroed) is compared with a
-    reference on that clock (a motion-capture export and an IMU logger sharing one clock, or
-    rows of one logger) — read as such when its t range overlaps the input's own range at
-    least as much as the re-zeroed one (docs/conventions.md §3.2); else t is already seconds
-    from the first sample, as for a session or a flight log. Scoring it 10 s out of phase gave
-    41° where it was 2.2° (session 4, T9)."""
+def _within(t: np.ndarray, t_ref: np.ndarray) -> float:
+    """The fraction of the times ``t`` inside the reference's time range."""
+    return float(((t >= t_ref[0] - 1e-9) & (t <= t_ref[-1] + 1e-9)).mean()) if len(t) else 0.0
+
+
+def reference_clock(data: ImuData, t_ref: np.ndarray, name: str,
+                    messages: list[str] | None = None) -> np.ndarray:
+    """A reference's t on the data's (seconds from the first sample, docs/conventions.md §3.2).
+
+    The documented convention is the default: t is seconds from the input's first sample. Only
+    for an input whose own clock does not start at 0 (a CSV, ``data.t0_s``; its t is re-zeroed)
+    is the reference read on that clock instead, and only when it fits it clearly better: its
+    times cover at least :data:`REFERENCE_CLOCK_MARGIN` more of the samples that way (a
+    reference in seconds from the first sample that lies within the recording covers at least
+    as much on the convention as on any shifted clock, so this needs times the convention
+    cannot place). Both outcomes of a choice between overlapping readings are said in
+    ``messages``: the own clock taken, or the convention kept when the own clock would cover
+    as much (a tie: the fix named). Scoring a same-clock reference 10 s out of phase gave 41°
+    where it was 2.2° (session 4, T9); guessing by overlap alone read a 0-based partial
+    reference 5 s out of phase (34.3° instead of 2.9°, T19)."""
     t0 = float(data.t0_s)
-    if t0 == 0.0 or not len(t_ref) or not data.n:
+    if abs(t0) < REFERENCE_CLOCK_SLACK_S or len(t_ref) < 2 or not data.n:
         return t_ref
-    span = float(data.t[-1])
-    own = _overlap(float(t_ref[0]), float(t_ref[-1]), t0, t0 + span)
-    zeroed = _overlap(float(t_ref[0]), float(t_ref[-1]), 0.0, span)
-    if own > 0 and own >= zeroed:
+    zeroed, own = _within(data.t, t_ref), _within(data.t + t0, t_ref)
+    end = t0 + float(data.t[-1])
+    note = messages.append if messages is not None else (lambda _m: None)
+    if own >= zeroed + REFERENCE_CLOCK_MARGIN:
+        note(f"{name}: its t is read on {data.name}'s own clock (t = {t0:.6g} … {end:.6g} s, "
+             f"so {t0:.6g} s is taken off), not as seconds from its first sample: the samples "
+             f"within its times are {100 * own:.1f} % that way, {100 * zeroed:.1f} % as seconds "
+             "from the first sample (docs/conventions.md §3.2); if its t is seconds from the "
+             f"first sample, drop its rows after t = {float(data.t[-1]):.6g} s")
         return t_ref - t0
+    if own > 0 and zeroed > 0 and own > zeroed - REFERENCE_CLOCK_MARGIN:
+        note(f"{name}: its t is read as seconds from {data.name}'s first sample (the documented "
+             f"convention, docs/conventions.md §3.2), though {data.name}'s own clock starts at "
+             f"{t0:.6g} s and would fit it about as well ({100 * own:.1f} % of the samples "
+             f"within its times against {100 * zeroed:.1f} %); if its t is on that clock, "
+             f"subtract {t0:.6g} from it")
     return t_ref
 
 

@@ -215,7 +215,11 @@ def load_reference(data: ImuData, reference: Path | None):
     for w in caught:
         warn(str(w.message))
         data.load_warnings.append(str(w.message))
-    q = reference_on(data, t_ref, q_ref, reference.name)
+    clock: list[str] = []
+    q = reference_on(data, t_ref, q_ref, reference.name, clock)
+    for m in clock:  # which clock its t was read on, when the input's own clock is not 0
+        warn(m)
+        data.load_warnings.append(m)
     _coverage(data, q, reference.name)
     return q
 
