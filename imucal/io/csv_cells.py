@@ -345,6 +345,8 @@ def write_count_columns(f: BinaryIO, t: np.ndarray, counts: np.ndarray,
     """Write rows of t (``%.6f``) and of columns looked up by count: ``columns`` holds (column
     of ``counts`` (N × c int16), its :class:`CountTable`); the same bytes as
     :func:`format_rows_vectorised` of t and the counts' values, a block of rows at a time."""
+    if counts.dtype != np.int16:  # the tables hold the int16 range only
+        raise ValueError(f"counts of dtype {counts.dtype}, not int16")
     n, k = len(t), 1 + len(columns)
     kinds = [FIXED6] + [GENERAL9] * len(columns)
     cells = np.empty((min(n, block_rows), k, WORDS), np.uint32)
