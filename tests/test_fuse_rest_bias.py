@@ -45,11 +45,14 @@ def test_flight_without_its_still_start(flight):
     true −5.2, 18.8, 17.2 deg/s; VQF, which gets the pre-flight bias, 3.9° / 2.2°."""
     late = _cut(flight, 2048)
     true_bias = np.degrees(flight.truth_params["gyro_bias"])
-    for method, peer, bound in (("quaternion", "vqf", 6.0), ("smoother", "vqf-offline", 2.6)):
+    # now 3.18° (quaternion) against 3.94° and 2.41° (smoother) against 2.23° (with the true
+    # bias removed instead of the rest's the smoother is 2.33°: the rest of its gap is not
+    # the start)
+    for method, peer, ratio in (("quaternion", "vqf", 1.0), ("smoother", "vqf-offline", 1.15)):
         r, rmse = _score(late, method)
         _, peer_rmse = _score(late, peer)
-        assert rmse < bound, (method, rmse, peer_rmse)
-        assert rmse < 1.5 * peer_rmse, (method, rmse, peer_rmse)
+        assert rmse < 3.5 if method == "quaternion" else rmse < 2.6, (method, rmse, peer_rmse)
+        assert rmse < ratio * peer_rmse, (method, rmse, peer_rmse)
         err = np.degrees(r.bias[-1]) - true_bias
         # x, y seen by the tilt; z from a hover that keeps turning slowly (≈ 1 deg/s)
         assert np.all(np.abs(err[:2]) < 0.5), (method, err)
@@ -86,3 +89,23 @@ def test_no_rest_is_said(flight):
         sigma = np.degrees(r.bias_sigma[-1])
         assert np.all(sigma > 11.0), sigma
         assert np.all(np.abs(np.degrees(r.bias[-1]) - true_bias) < 3 * sigma)
+
+
+def test_start_in_motion_against_truth(flight):
+    """The quaternion filter's start on a recording that starts in motion: the accelerometer
+    averaged over the first τ in the gyro's frame (tilt.start_in_motion) is within 2° of the
+    true vertical at the first sample, where the mean over the sensor's own frame
+    (quaternion_filter.start_accel) is 11° off."""
+    from imucal.algo import quaternion as quat
+    from imucal.algo.attitude.quaternion_filter import start_accel
+    from imucal.algo.attitude.tilt import start_in_motion
+
+    late = _cut(flight, 2048)
+    up_true = quat.rotate(quat.conjugate(late.truth_q[0]), np.array([0.0, 0.0, 1.0]))
+
+    def off_deg(v: np.ndarray) -> float:
+        return math.degrees(math.acos(float(np.clip(v @ up_true / np.linalg.norm(v), -1, 1))))
+
+    b = np.asarray(flight.truth_params["gyro_bias"])
+    assert off_deg(start_accel(late.accel, late.t)) > 8.0
+    assert off_deg(start_in_motion(late.gyro - b, late.accel, late.t, 3.0)) < 2.0

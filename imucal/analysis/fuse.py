@@ -32,7 +32,7 @@ from imucal.algo.attitude.quaternion_filter import (
     run_quaternion_filter,
 )
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
-from imucal.algo.attitude.tilt import initial_attitude, tilt_quaternion
+from imucal.algo.attitude.tilt import initial_attitude, start_in_motion, tilt_quaternion
 from imucal.algo.attitude.vqf_wrapper import vqf_attitude
 from imucal.analysis.fuse_settings import (
     DEFAULT_FUSE,
@@ -308,8 +308,14 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
         # started still, it learns the gravity there itself
         qs = QuaternionFilterSettings(tau_s=s.tau_s, gravity_mps2=mpu6050.G0 if b_rest is None
                                       else g_rest)
-        r = run_quaternion_filter(g_in, a, t, initial_attitude(a, fs), qs, b0=b0,
-                                  b0_sigma=b0_sigma, temp=data.temp)
+        acc0 = None
+        if b_rest is not None:  # started in motion: its low-pass starts where it settles
+            acc0 = start_in_motion(g_in, a, t, s.tau_s)
+            notes.append(f"started in motion: the attitude starts from the accelerometer "
+                         f"averaged over the first {s.tau_s:g} s in the gyro's frame")
+        r = run_quaternion_filter(g_in, a, t, initial_attitude(a, fs) if acc0 is None
+                                  else tilt_quaternion(acc0), qs, b0=b0, b0_sigma=b0_sigma,
+                                  temp=data.temp, acc0=acc0)
         del g_in
         return _with_rest_bias(FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
                                           _calibration_check(data, b_first)),

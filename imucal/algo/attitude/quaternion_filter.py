@@ -1025,13 +1025,15 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
                           settings: QuaternionFilterSettings = DEFAULT_QUATERNION,
                           b0: np.ndarray | None = None, b0_sigma: np.ndarray | None = None,
                           bias: np.ndarray | None = None,
-                          temp: np.ndarray | None = None) -> QuaternionFilterResult:
+                          temp: np.ndarray | None = None,
+                          acc0: np.ndarray | None = None) -> QuaternionFilterResult:
     """Attitude, bias and its σ, rest flags. ``q0``: start attitude; ``b0`` and ``b0_sigma``
     (rad/s): the initial bias and its 1σ (default: zero and the settings' prior σ, a start
     in motion: the motion updates then wait turn_settle_s); ``bias``
     (N×3): a known bias trajectory to use instead of estimating it; ``temp`` (N, °C): the
     sensor's temperature, the factor of the bias's temperature coefficients
-    (:func:`temperature_offset`)."""
+    (:func:`temperature_offset`); ``acc0`` (3, m/s², sensor frame at the first sample): the
+    accelerometer the low-pass and detectors start from (default :func:`start_accel`)."""
     n = len(t)
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
                                  np.zeros(n, np.bool_), np.zeros(n, np.bool_))
@@ -1044,7 +1046,8 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     coef = QuaternionCoefficients.from_settings(settings, t, uses_temperature(temp, settings)
                                                 ).as_array()
     state = np.empty(STATE_SIZE)
-    _init_state(gyro[0], start_accel(accel, t), coef, np.asarray(q0, float),
+    _init_state(gyro[0], start_accel(accel, t) if acc0 is None else np.asarray(acc0, float),
+                coef, np.asarray(q0, float),
                 np.zeros(3) if b0 is None else np.asarray(b0, float),
                 initial_variance(settings, b0_sigma), b0_sigma is not None, state)
     _run(gyro, accel, t, theta,

@@ -23,3 +23,21 @@ def initial_attitude(accel: np.ndarray, rate_hz: float, seconds: float = 0.5) ->
     """Start attitude from the mean accelerometer reading over the first ``seconds``."""
     n = max(1, int(round(seconds * rate_hz)))
     return tilt_quaternion(np.mean(np.asarray(accel)[:n], axis=0))
+
+
+def start_in_motion(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, seconds: float
+                    ) -> np.ndarray:
+    """The specific force at the first sample (sensor frame, m/s²) of a recording that starts
+    in motion, from the samples after it: the accelerometer over the first ``seconds``
+    rotated by the gyro (``gyro``: its bias removed) into the first sample's frame and
+    averaged there, where linear accelerations average out as in a low-pass in the
+    quasi-inertial frame; its norm the readings' mean norm. (The mean over a moving sensor's
+    own frame is off by the motion: 11° at the sample flight's 10 s.)"""
+    from imucal.algo.attitude import kernels
+    from imucal.algo.attitude.gyro_integration import strapdown
+
+    n = max(2, int(np.searchsorted(t, t[0] + seconds)))
+    q_i = strapdown(gyro[:n], t[:n], np.array([1.0, 0.0, 0.0, 0.0]))
+    a = np.asarray(accel[:n], float)
+    m = kernels.rotate(q_i, a).mean(axis=0)
+    return m * (float(np.linalg.norm(a, axis=1).mean()) / max(float(np.linalg.norm(m)), 1e-12))
