@@ -64,3 +64,49 @@ def test_sweep_advice_is_an_option_fuse_takes_and_edges_are_warned():
     assert "grid's first (0.5)" in proc.stderr
     proc = run_here("sweep", FLIGHT, "--gains", "0.9,0.95,0.99")
     assert "use --time-constant" in proc.stdout
+
+
+def test_sweep_json_repeats_the_warnings_fuse_gives():
+    """Session 4, T1: ``sweep --json`` dropped the grid-edge warning (docs/conventions.md §3:
+    the JSON repeats the warnings) and the sweep lacked fuse's small-angle warning for the same
+    filter on the same data (14.2 % of the shipped flight beyond 30°), which makes its K = 0.667
+    an artefact of the small-angle form."""
+    proc = run_here("sweep", FLIGHT, "--gains", "0.5,0.9,0.98", "--json")
+    out = json.loads(proc.stdout)
+    assert out["best_gain"] == 0.5
+    edge = "the best value is the grid's first (0.5): the optimum may lie beyond it; widen the " \
+        "grid (--gains)"
+    small = "14.2 % of the samples have roll or pitch beyond 30°"
+    assert edge in out["warnings"] and any(small in w for w in out["warnings"]), out["warnings"]
+    assert edge in proc.stderr and small in proc.stderr  # said on stderr in --json mode too
+    fused = json.loads(run_here("fuse", FLIGHT, "--method", "complementary", "--json").stdout)
+    assert [w for w in fused["warnings"] if small in w] == [w for w in out["warnings"]
+                                                            if small in w]
+    human = run_here("sweep", FLIGHT, "--gains", "0.5,0.9,0.98")
+    assert small in human.stderr and edge in human.stderr
+
+
+def test_sweep_carries_the_fits_no_rest_warning(tmp_path):
+    """T1 re-test: the quaternion filter's "no rest to learn the gyro bias from" (fuse says it
+    on the shipped flight's 5.5 … 17 s) is in the sweep too: it is why every τ scores 18–50°."""
+    import dataclasses
+
+    from imucal.io.imu_csv import write_imu_csv, write_reference_csv
+    from imucal.io.load import load_imu
+
+    data = load_imu(FLIGHT)
+    a, b = 1098, 3399  # the tester's rows 1100 … 3400 of the exported CSV
+    path, ref = tmp_path / "norest.csv", tmp_path / "norest.ref.csv"
+    write_imu_csv(path, dataclasses.replace(data, t=data.t[a:b] - data.t[a], accel=data.accel[a:b],
+                                            gyro=data.gyro[a:b], temp=data.temp[a:b]))
+    write_reference_csv(ref, data.t[a:b] - data.t[a], data.truth_q[a:b])
+    proc = run_here("sweep", path, "--method", "quaternion", "--taus", "0.5,2", "--reference",
+                    ref, "--json")
+    out = json.loads(proc.stdout)
+    assert any("no rest in the recording to learn the gyro bias from" in w
+               for w in out["warnings"]), out["warnings"]
+    assert "no rest in the recording" in proc.stderr
+    # the table names the reference it scores against, not "ground truth"
+    human = run_here("sweep", path, "--method", "quaternion", "--taus", "0.5,2", "--reference",
+                     ref)
+    assert "quaternion sweep (against norest.ref.csv)" in human.stdout, human.stdout

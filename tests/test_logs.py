@@ -287,6 +287,9 @@ def test_fuse_on_a_log_against_its_ekf(tmp_path):
     sweep = json.loads(run_here("sweep", path, "--gains", "0.5,0.9,0.98", "--reference", "log",
                                "--json").stdout)
     assert max(sweep["inclination_rmse_deg"]) < 2.0
+    table = run_here("sweep", path, "--gains", "0.5,0.9,0.98", "--reference", "log").stdout
+    assert "(against sample_logging_tagged_and_default_params.ulg's own attitude estimate)" \
+        in table and "ground truth" not in table  # the log's EKF, not truth (session 4, T1)
     csv = tmp_path / "log.csv"
     run_here("export", path, "-o", csv)
     assert len(csv.read_text().splitlines()) == 2029

@@ -265,16 +265,22 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
     """Attitude at every sample by the method ``s`` is the settings of; a gap in the samples
     longer than :func:`step_cap` is warned (:func:`gap_warning`)."""
     result = _fuse(data, s, PLAIN_ROWS)
-    for w in (gap_warning(data), euler_form_warning(data, s)):
-        if w is not None:
-            result.warnings.append(w)
+    result.warnings.extend(input_warnings(data, s))
+    return result
+
+
+def input_warnings(data: ImuData, s: FuseSettings) -> list[str]:
+    """What the recording itself makes of a method's attitude, whatever its parameter: gaps
+    the filters step over, an attitude beyond the method's angle form (:func:`euler_form_warning`),
+    samples slower than an MPU-6050 runs. Said by fuse and, for the method it sweeps, by sweep."""
+    out = [w for w in (gap_warning(data), euler_form_warning(data, s)) if w is not None]
     if data.rate_hz < mpu6050.MIN_RATE_HZ:
-        result.warnings.append(
+        out.append(
             f"the samples come at {data.rate_hz:.3g} Hz, below the slowest an MPU-6050 runs "
             f"({mpu6050.MIN_RATE_HZ:.1f} Hz): a source logged this slowly (a flight log's "
             "decimated topic) misses most of the motion, so the attitude is a rough sketch; "
             "pick the log's full-rate IMU source (`imucal info` lists them)")
-    return result
+    return out
 
 
 def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
@@ -737,6 +743,10 @@ class SweepResult:
     best_time_constant_s: float = float("nan")
     refined: np.ndarray | None = None
     """True for the values the refinement added."""
+    warnings: list[str] = field(default_factory=list)
+    """What fuse warns for the method at the best value (the recording's: gaps, an attitude
+    beyond its angle form; the fit's: no rest to learn the bias from), and a best value at the
+    grid's edge."""
 
 
 def _param_of_time_constant(method: str, tc: float, dt: float) -> float:
@@ -783,6 +793,7 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
     if grid_option is not None:  # named as the sweep's grid, not the single-run option
         for v in values:
             check_time_constant(float(v), grid_option)
+    fit_warnings: dict[float, list[str]] = {}  # each fit's own (no rest, bias at its limit)
     if q_true is None:
         if method != "complementary":
             raise ImucalError("without ground truth (--reference, or a simulated session) only "
@@ -802,7 +813,9 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
 
         def evaluate(v: float) -> float:
             settings: Any = replace(cast(Any, base), **{field_name: v})
-            r = inclination_rmse_deg(_fuse(data, settings, plain_rows).q, q_true)
+            fit = _fuse(data, settings, plain_rows)
+            fit_warnings[v] = fit.warnings
+            r = inclination_rmse_deg(fit.q, q_true)
             return float("nan") if r is None else r
         kind = "inclination_rmse_deg"
     memo: dict[float, float] = {}
@@ -832,6 +845,12 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
     i = int(np.nanargmin(score_arr))
     tcs = np.array([_time_constant_of_param(method, v, dt) for v in vals])
     etc = tcs if method == "complementary" else None
+    warnings = [*fit_warnings.get(float(vals[i]), []), *input_warnings(data, base)]
+    grid_vals = sorted(grid)
+    if len(grid_vals) > 1 and float(vals[i]) in (grid_vals[0], grid_vals[-1]):
+        edge = "first" if float(vals[i]) == grid_vals[0] else "last"
+        warnings.append(f"the best value is the grid's {edge} ({vals[i]:g}): the optimum may lie "
+                        f"beyond it; widen the grid ({grid_option or '--gains'})")
     return SweepResult(method, param, vals, score_arr, kind, float(vals[i]), etc, tcs,
                        float(score_arr[i]), float(tcs[i]),
-                       np.array([v not in grid for v in vals]))
+                       np.array([v not in grid for v in vals]), warnings)

@@ -25,6 +25,7 @@ from imucal.commands.common import (
     ACCEL_UNIT,
     GYRO_RANGE,
     GYRO_UNIT,
+    LOG_REFERENCE,
     AccelRange,
     AccelUnit,
     CalibrationPath,
@@ -262,13 +263,23 @@ def sweep_cmd(
            "parameter": res.parameter, "score": res.score_kind,
            "time_constants_s": finite, "best_time_constant_s": res.best_time_constant_s
            if math.isfinite(res.best_time_constant_s) else None,
-           "best_score_deg": res.best_score, "refined": refined.tolist()}
+           "best_score_deg": res.best_score, "refined": refined.tolist(),
+           "warnings": list(res.warnings)}
     if res.equivalent_time_constant_s is not None:
         obj["equivalent_time_constant_s"] = finite
+    for w in res.warnings:  # on stderr in --json mode too, as fuse does
+        warn(w)
     if json_out:
         print_json(with_load_warnings(obj, data))
         return
-    against = "against ground truth" if q_true is not None else "reference-free score"
+    if q_true is None:
+        against = "reference-free score"
+    elif reference is None:
+        against = "against ground truth"
+    elif str(reference) == LOG_REFERENCE:
+        against = f"against {data.name}'s own attitude estimate"
+    else:
+        against = f"against {reference.name}"
     t = Table(title=f"{escape(data.name)}: {name} sweep ({against})", title_justify="left")
     t.add_column(res.parameter, justify="right")
     if res.equivalent_time_constant_s is not None:
@@ -283,7 +294,6 @@ def sweep_cmd(
         row.append(f"{res.scores[i]:.3f}{mark}")
         t.add_row(*row)
     console.print(t)
-    edge = len(res.values) > 1 and res.best in (res.values[0], res.values[-1])
     if name == "complementary":
         tc = res.best_time_constant_s
         keep = (f"use --time-constant {tc:.3g} to keep it at another rate"
@@ -292,10 +302,6 @@ def sweep_cmd(
                       f"{res.best_score:.3f}°; {keep}")
     else:
         console.print(f"best: {res.parameter} = {res.best:.4g} s, {res.best_score:.3f}°")
-    if edge:
-        warn(f"the best value is the grid's {'first' if res.best == res.values[0] else 'last'} "
-             f"({res.best:g}): the optimum may lie beyond it; widen the grid "
-             f"({grids[name][0]})")
 
 
 def register(app) -> None:
