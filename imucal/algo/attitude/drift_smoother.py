@@ -71,6 +71,10 @@ class DriftSmootherSettings:
     rate_random_walk: float = 2.0e-5
     """The gyro's bias random walk besides the temperature, rad/s/√s (the MPU-6050 model of
     imucal.sim.sensor_model)."""
+    rest_block_s: float = 0.5
+    """Block length of the batch means that weigh a rest's mean rate (:func:`_mean_variance`):
+    long against the rest detector's and the DLPF's correlation, short enough for a few blocks
+    in a node's rest."""
     rest_min_s: float = 1.0
     """Rest samples a node needs within its interval for a rest measurement, s."""
     abstain_ratio: float = 0.5
@@ -251,6 +255,23 @@ def rts_compiled(F: np.ndarray, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray,
     return xs, Ps
 
 
+def _mean_variance(g: np.ndarray, rate_hz: float, block_s: float) -> np.ndarray:
+    """The variance of the mean of the rows of g (n×3, a rest's rates) by batch means: the
+    variance of the means of consecutive blocks of ``block_s`` over their number, so that
+    correlated noise (a rotor's tones aliased by the DLPF, the filter's own correlation) counts
+    as much as it moves the mean, and white noise only by its density; with fewer than four
+    blocks the per-sample variance over samples white over 0.1 s (as before)."""
+    n = len(g)
+    k = max(1, int(round(block_s * rate_hz)))
+    nb = n // k
+    if nb >= 4:
+        bm = g[:nb * k].reshape(nb, k, g.shape[1]).mean(axis=1)
+        v = bm.var(axis=0, ddof=1) / nb
+    else:
+        v = g.var(axis=0) / max(1.0, n / max(1.0, 0.1 * rate_hz))
+    return np.maximum(v, 1e-12)
+
+
 def dilate(mask: np.ndarray, r: int) -> np.ndarray:
     """Whether ``mask`` (N, bool) is set within ±``r`` samples: ``scipy.ndimage.binary_dilation(
     mask, np.ones(2r + 1))``, by a running count (≈ 40 B per sample) instead of the dilation,
@@ -417,11 +438,8 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
             H[:, 3:6] = np.eye(3)
             if i_k is not None:
                 H[:, i_k:i_k + 3] = d_temp[sel].mean() * np.eye(3)
-            # white noise averaged with the samples' correlation (offline_bias.alignment_sigma;
-            # its floor, for the bias that is not white, is the random walk and k here)
-            n_eff = max(1.0, len(sel) / max(1.0, 0.1 * rate_hz))
-            rest_meas[jr] = (H, g.mean(axis=0), np.diag(np.maximum(g.var(axis=0) / n_eff,
-                                                                   1e-12)))
+            rest_meas[jr] = (H, g.mean(axis=0), np.diag(_mean_variance(g, rate_hz,
+                                                                      s.rest_block_s)))
         del w_b, q_i
         h_acc = np.zeros((2, ns))
         h_acc[:, 0:3] = h_theta
