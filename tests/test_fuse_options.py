@@ -110,3 +110,21 @@ def test_sweep_carries_the_fits_no_rest_warning(tmp_path):
     human = run_here("sweep", path, "--method", "quaternion", "--taus", "0.5,2", "--reference",
                      ref)
     assert "quaternion sweep (against norest.ref.csv)" in human.stdout, human.stdout
+
+
+@pytest.mark.parametrize("n", [1, 2, 199, 200, 201, 5999, 6000, 100_001])
+def test_fuse_json_bias_has_at_most_200_points(n):
+    """Session 4, T3: docs/conventions.md §3.5 says at most 200 points; the shipped flight's
+    6000 samples gave 201 (a ceil(n/200) step and the last sample appended)."""
+    import numpy as np
+
+    from imucal.commands.fuse import _bias_json
+
+    t = np.arange(n) / 200.0
+    bias = np.column_stack([t, 2 * t, 3 * t])
+    out = _bias_json(t, bias, bias + 1.0)
+    assert out is not None and len(out["t_s"]) == len(out["estimate"]) == len(out["sigma"])
+    assert len(out["t_s"]) == min(n, 200)
+    assert out["t_s"][0] == 0.0 and out["t_s"][-1] == t[-1]  # the first and the last kept
+    assert np.all(np.diff(out["t_s"]) > 0)
+    assert np.allclose(np.array(out["estimate"])[:, 1], 2 * np.array(out["t_s"]))

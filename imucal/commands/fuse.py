@@ -191,8 +191,9 @@ def _bias_json(t: np.ndarray, bias, sigma, max_points: int = 200) -> dict | None
     """The bias estimate and its σ over time, decimated to ≤ ``max_points``, SI units."""
     if bias is None or np.ndim(bias) != 2:
         return None
-    k = max(1, int(math.ceil(len(t) / max_points)))
-    idx = np.unique(np.append(np.arange(0, len(t), k), len(t) - 1))
+    # evenly spread, the first and the last sample included: at most max_points (the last
+    # appended to a ceil(n/max)-step grid made max + 1, session 4 T3)
+    idx = np.unique(np.linspace(0, len(t) - 1, min(len(t), max_points)).round().astype(int))
     return {"units": "rad/s", "t_s": t[idx].tolist(), "estimate": np.asarray(bias)[idx].tolist(),
             "sigma": None if sigma is None else np.asarray(sigma)[idx].tolist(),
             "final": np.asarray(bias)[-1].tolist(),
