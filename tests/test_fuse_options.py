@@ -128,3 +128,15 @@ def test_fuse_json_bias_has_at_most_200_points(n):
     assert out["t_s"][0] == 0.0 and out["t_s"][-1] == t[-1]  # the first and the last kept
     assert np.all(np.diff(out["t_s"]) > 0)
     assert np.allclose(np.array(out["estimate"])[:, 1], 2 * np.array(out["t_s"]))
+
+
+def test_the_permanent_yaw_note_is_a_note_not_a_warning():
+    """Session 4, T17: every fuse run printed "warning: yaw comes from the gyro alone …", a
+    permanent property of 6-axis fusion, on the channel of the warnings that matter; it is a
+    note in the summary (the JSON keeps it in yaw_note, out of warnings)."""
+    proc = run_here("fuse", FLIGHT, "--method", "accel")
+    assert "yaw comes from the gyro alone" not in proc.stderr, proc.stderr
+    assert "note: yaw comes from the gyro alone" in proc.stdout
+    out = json.loads(run_here("fuse", FLIGHT, "--method", "accel", "--json").stdout)
+    assert "yaw comes from the gyro alone" in out["yaw_note"]
+    assert not any("yaw comes from" in w for w in out["warnings"])

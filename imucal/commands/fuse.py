@@ -182,7 +182,8 @@ def fuse_cmd(
         console.print(f"  gyro bias estimate at the end: {np.round(b, 4).tolist()}{sig} deg/s")
     console.print(f"  in-flight gyro drift (mean): "
                   f"{np.round(np.degrees(dr.mean(axis=0)), 4).tolist()} deg/s")
-    warn(YAW_NOTE)
+    # a permanent property of 6-axis fusion: a note, not a warning (docs/conventions.md §3)
+    console.print(f"  note: {escape(YAW_NOTE)}")
     if output is not None:
         console.print(f"[green]wrote[/] {escape(str(output))}")
 
