@@ -127,10 +127,32 @@ def test_preflight_json_has_the_warnings_stderr_gives(tmp_path):
     assert "no --calibration given" in proc.stderr
     assert len(obj["warnings"]) == 1 and obj["warnings"][0].startswith("no --calibration given")
     assert "horizontal Earth rate" in obj["preflight"]["notes"][0]  # a note, not a warning
+    # this board's calibration (multi_position.mcap is seed 2's board): its residual bias is
+    # small, nothing to warn
+    cal = tmp_path / "cal.json"
+    run_here("calibrate", ROOT_SAMPLES / "multi_position.mcap", "--latitude", "50.45", "-o", cal)
+    proc = run_here("calibrate", ground, "--method", "preflight", "--calibration", cal, "--json")
+    obj = json.loads(proc.stdout)
+    assert np.degrees(np.abs(obj["preflight"]["residual_bias"])).max() < 1.0
+    assert obj["warnings"] == [] and "warning" not in proc.stderr
+
+
+def test_preflight_with_another_boards_calibration_warns(tmp_path):
+    """Session 4 T14: six_position.mcap is another board than seed 2's; its calibration
+    leaves a residual gyro bias of tens of deg/s (beyond the MPU-6050's ±20 deg/s zero-rate
+    tolerance), which fuse warns of: so does the pre-flight calibration, on stderr and in
+    --json, since the file it writes keeps that board's matrices."""
+    ground = tmp_path / "ground.mcap"
+    simulate(SimSettings(scenario="preflight", seed=2, duration_s=20.0)).write(ground)
     cal = tmp_path / "cal.json"
     run_here("calibrate", ROOT_SAMPLES / "six_position.mcap", "-o", cal)
     proc = run_here("calibrate", ground, "--method", "preflight", "--calibration", cal, "--json")
-    assert json.loads(proc.stdout)["warnings"] == [] and "warning" not in proc.stderr
+    obj = json.loads(proc.stdout)
+    worst = np.degrees(np.abs(obj["preflight"]["residual_bias"])).max()
+    assert worst > 20.0  # the truth of this pairing: the other board's bias left in
+    assert len(obj["warnings"]) == 1 and "another board's" in obj["warnings"][0]
+    assert f"still {worst:.1f} deg/s" in obj["warnings"][0]
+    assert "keeps its accelerometer part and gyro matrix" in proc.stderr
 
 
 @pytest.mark.parametrize("seed", [-1, True, 1.5])

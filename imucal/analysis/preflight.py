@@ -131,6 +131,13 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
     if base is None:
         warnings.append("no --calibration given: the accelerometer and gyro matrices written are "
                      "the identity; give the calibration file to keep them")
+    else:
+        from imucal.analysis.fuse import calibrated_bias_warning
+
+        other = calibrated_bias_warning(data, residual)
+        if other is not None:  # the file written would keep that board's matrices (session 4 T14)
+            warnings.append(other + "; the file written keeps its accelerometer part and gyro "
+                            "matrix under the new bias")
     k = max(1, int(math.ceil(len(t) / 200)))
     return PreflightResult(residual, sigma, b0 + np.linalg.solve(m, residual), up,
                            data.duration_s, frac, t[::k], drift[::k], earth, base, notes,
