@@ -180,3 +180,23 @@ def test_table_only_writes_the_same_table(tmp_path, name):
     write_csv(tmp_path / "whole.csv", whole)
     write_csv(tmp_path / "table.csv", table)
     assert (tmp_path / "table.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
+
+
+def test_report_carries_fuse_and_sweep_caveats(tmp_path):
+    """Session 4, T7: the HTML and the summary CSV left out what fuse and sweep warn for the same
+    method on the same data — on the shipped flight the complementary filter's small-angle form
+    (14.2 % of the samples beyond 30°) and the sweep's best value at the grid's edge."""
+    import csv as csvlib
+
+    out, summary = tmp_path / "flight.html", tmp_path / "flight.summary.csv"
+    run_here("report", ROOT / "sample_logs" / "flight.mcap", "-o", out, "--summary", summary)
+    small = "14.2 % of the samples have roll or pitch beyond 30°"
+    edge = "the best value is the grid&#x27;s first"
+    html = out.read_text()
+    assert html.count(small) >= 2 and edge in html  # under the attitude and the sweep
+    rows = list(csvlib.DictReader(summary.open()))
+    att = [r for r in rows if r["table"] == "attitude"]
+    assert att and all(small in r["note"] for r in att), att
+    sw = [r for r in rows if r["table"] == "sweep"]
+    assert sw and all(small in r["note"] and "grid's first" in r["note"] for r in sw)
+    assert not any(r["note"] for r in rows if r["table"] not in ("attitude", "sweep"))

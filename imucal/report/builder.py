@@ -203,6 +203,8 @@ def attitude_section(report: Report, data, fused, q_true=None, rmse=None,
     if rmse is not None:
         s.text(f"Inclination RMSE against the reference: {rmse:.3f}°.")
     s.text("Yaw comes from the gyro alone (6 axes have no heading reference) and drifts.", "note")
+    for w in getattr(fused, "warnings", None) or []:  # what fuse warns (session 4, T7)
+        s.text("warning: " + w, "note")
 
 
 def sweep_section(report: Report, res, prefix: str = "") -> None:
@@ -233,3 +235,5 @@ def sweep_section(report: Report, res, prefix: str = "") -> None:
                f"({res.best_score:.3f}°).")
     else:
         s.text(f"Best {res.parameter}: {res.best:.4g}.")
+    for w in getattr(res, "warnings", None) or []:  # what sweep warns (session 4, T7)
+        s.text("warning: " + w, "note")

@@ -71,16 +71,21 @@ def write_csv_reference(path: str | Path, c: ReportContent) -> None:
 SUMMARY_COLUMNS = ("source", "table", "name", "axis", "value", "unit", "note")
 """The report's --summary CSV. ``note`` (the last column, added after the first six) holds the
 caveats the HTML report prints under a table — the sensor moved during a drift recording, a
-calibration's or temperature model's warnings — on each row they qualify; empty otherwise."""
+calibration's, temperature model's, attitude method's (fuse's) or gain sweep's warnings — on each
+row they qualify; empty otherwise."""
 
 
 def summary_rows(c: ReportContent, source: str = "") -> list[list]:
     """The summary table's rows (:data:`SUMMARY_COLUMNS`)."""
     rows = _summary_rows(c, source)
     notes = {table: "; ".join(result.warnings) for table, result in
-             (("calibration", c.calibration), ("tempcal", c.tempcal), ("noise", c.drift))
+             (("calibration", c.calibration), ("tempcal", c.tempcal), ("noise", c.drift),
+              ("sweep", c.sweep))
              if result is not None and result.warnings}
-    return [[*r, notes.get(r[1], "")] for r in rows]
+    attitude = {f"{fused.method}_inclination_rmse": "; ".join(fused.warnings)
+                for fused, _ in c.fused if fused.warnings}  # each method's row its own
+    return [[*r, attitude.get(r[2], "") if r[1] == "attitude" else notes.get(r[1], "")]
+            for r in rows]
 
 
 def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
