@@ -33,7 +33,7 @@ from imucal.algo.attitude.quaternion_filter import (
 )
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, start_in_motion, tilt_quaternion
-from imucal.algo.attitude.vqf_wrapper import vqf_attitude
+from imucal.algo.attitude.vqf_wrapper import vqf_run
 from imucal.analysis.fuse_settings import (
     DEFAULT_FUSE,
     FUSE_TYPES,
@@ -328,9 +328,16 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
                                data, b_rest, b_first is not None or bool(r.rest.any()))
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
-        q, bq = vqf_attitude(g - b, a, t, offline=s.offline)
-        warnings += _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
-        return FuseResult(s.method, q, bq + b, notes, warnings=warnings)
+        q, bq, rest = vqf_run(g - b, a, t, offline=s.offline)
+        at_limit = _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
+        warnings += at_limit
+        r = FuseResult(s.method, q, bq + b, notes, warnings=warnings)
+        if not np.any(b) and not rest.any() and not at_limit:
+            # no pre-flight bias and no rest VQF learnt one at: its estimate (within ±2 deg/s)
+            # comes from motion alone, an uncalibrated board's bias up to ±20 deg/s (session 4,
+            # T18: offline VQF 23.3° here with its estimate inside its limit, no warning)
+            r = _with_rest_bias(r, data, None, False)
+        return r
     b_rest, g_rest, b_first = _rest_bias(data, notes)
     settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
     g_in = g if b_rest is None else g - b_rest
@@ -414,8 +421,9 @@ def _with_rest_bias(r: FuseResult, data: ImuData, b_rest: np.ndarray | None,
     r.warnings.append(
         f"{r.method}: no rest in the recording to learn the gyro bias from (≥ 1 s still): its "
         f"bias estimate comes from motion alone, from zero, and {what} ±{bound:g} deg/s, so "
-        "roll and pitch may be far off (its σ says so); calibrate the gyro (imucal calibrate, "
-        "then --calibration cal.json) or record ≥ 1 s still")
+        f"roll and pitch may be far off{' (its σ says so)' if r.bias_sigma is not None else ''}"
+        "; calibrate the gyro (imucal calibrate, then --calibration cal.json) or record ≥ 1 s "
+        "still")
     return r
 
 

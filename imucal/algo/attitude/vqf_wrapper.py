@@ -10,6 +10,14 @@ from imucal.errors import ImucalError
 
 def vqf_attitude(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False):
     """Attitude (N×4) and bias (N×3) from VQF."""
+    q, bias, _ = vqf_run(gyro, accel, t, offline)
+    return q, bias
+
+
+def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False,
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Attitude (N×4), bias (N×3, rad/s) and VQF's rest detection (N, bool: where it learnt
+    the bias at rest; never, and its estimate comes from motion alone)."""
     try:
         from vqf import VQF, offlineVQF
     except ImportError:  # pragma: no cover - vqf is a dependency
@@ -21,4 +29,5 @@ def vqf_attitude(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bo
         out = offlineVQF(g, a, None, ts)
     else:
         out = VQF(ts).updateBatch(g, a)
-    return np.asarray(out["quat6D"]), np.asarray(out["bias"])
+    return np.asarray(out["quat6D"]), np.asarray(out["bias"]), \
+        np.asarray(out["restDetected"], bool)
