@@ -331,13 +331,13 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
         q, bq, rest = vqf_run(g - b, a, t, offline=s.offline)
         at_limit = _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
         warnings += at_limit
-        r = FuseResult(s.method, q, bq + b, notes, warnings=warnings)
+        fused = FuseResult(s.method, q, bq + b, notes, warnings=warnings)
         if not np.any(b) and not rest.any() and not at_limit:
             # no pre-flight bias and no rest VQF learnt one at: its estimate (within ±2 deg/s)
             # comes from motion alone, an uncalibrated board's bias up to ±20 deg/s (session 4,
             # T18: offline VQF 23.3° here with its estimate inside its limit, no warning)
-            r = _with_rest_bias(r, data, None, False)
-        return r
+            fused = _with_rest_bias(fused, data, None, False)
+        return fused
     b_rest, g_rest, b_first = _rest_bias(data, notes)
     settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
     g_in = g if b_rest is None else g - b_rest
