@@ -480,6 +480,37 @@ def test_preflight_calibration_on_an_idling_drone(tmp_path):
     assert np.allclose(cal.gyro_bias, b) and np.allclose(cal.gyro_matrix, np.eye(3))
 
 
+def _gyro_error_truth(d):
+    """The simulator's actual gyro error at every sample (bias, its random walk and its
+    temperature drift; the vertical Earth rate taken out as --latitude does), rad/s."""
+    tp = d.truth_params
+    ev = np.array([0.0, 0.0, tp["earth_rate_enu"][2]])
+    w = d.truth_omega + quat.rotate_inverse(d.truth_q, ev)
+    return d.gyro - w @ np.array(tp["gyro_T"]).T
+
+
+def test_preflight_bias_holds_at_take_off_and_its_sigma_covers_it(tmp_path):
+    """Session 4 T4: on a board warming ≈ 1.9 °C over 120 s on the ground (motors idling), the
+    pre-flight bias is the one at the end of the recording (take-off: truth = the actual gyro
+    error over the last 5 s) and its 1σ covers it (|error| ≤ 3σ on every axis of 3 seeds; the
+    old loop reading was 5–20σ off), not by an absurd σ (≤ 2 mrad/s); the temperature change is
+    warned and stated."""
+    from imucal.analysis.preflight import preflight_calibration
+
+    for seed in (1, 2, 3):
+        p = tmp_path / f"g{seed}.mcap"
+        simulate(SimSettings(scenario="preflight", seed=seed, duration_s=120.0)).write(p)
+        d = load_imu(p)
+        r = preflight_calibration(d, latitude_deg=50.45)
+        n5 = int(5 * d.rate_hz)
+        end = _gyro_error_truth(d)[-n5:].mean(axis=0)
+        z = (r.residual_bias - end) / r.sigma
+        assert np.abs(z).max() <= 3.0, (seed, z, r.sigma)
+        assert r.sigma.max() < 2e-3, (seed, r.sigma)
+        assert r.temperature_change_c == pytest.approx(1.9, abs=0.3)
+        assert any("temperature changed by +1.9 °C" in w for w in r.warnings), r.warnings
+
+
 def test_preflight_refuses_a_flight(flight_session):
     from conftest import assert_one_line_error
 

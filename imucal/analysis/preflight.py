@@ -17,6 +17,7 @@ from imucal.algo.attitude.offline_bias import rest_mask
 from imucal.algo.attitude.preflight import (
     DEFAULT_PREFLIGHT,
     PreflightSettings,
+    loop_response,
     preflight_loop,
     sensor_drift,
 )
@@ -53,6 +54,12 @@ class PreflightResult:
     warnings: list[str] = field(default_factory=list)
     """What the user should act on (no base calibration given …), worded; stderr and --json
     "warnings" (docs/conventions.md §3)."""
+    temperature_c: float | None = None
+    """The temperature at the end (5 s mean), where the bias holds, °C."""
+    temperature_change_c: float | None = None
+    """End minus start (5 s means), °C."""
+    sigma_parts: dict[str, np.ndarray] = field(default_factory=dict)
+    """What σ holds (rad/s, per axis): noise, wander, temperature_slope, loop_vs_mean."""
 
     def calibration(self) -> Calibration:
         b = self.base
@@ -70,12 +77,87 @@ class PreflightResult:
             "residual_bias": self.residual_bias.tolist(), "sigma": self.sigma.tolist(),
             "units": "rad/s", "seconds": self.seconds, "still_fraction": self.still_fraction,
             "up_in_sensor": self.up.tolist(), "earth_rate": self.earth_rate,
-            "horizontal_axes": "the loop's integral correction",
-            "vertical_axis": "mean of the gyro along the vertical",
-            "drift_over_time": {"t_s": self.t.tolist(), "drift": self.drift.tolist()},
+            "holds_at": "the end of the recording (take-off)", "t_s": self.seconds,
+            "temperature_c": self.temperature_c,
+            "temperature_change_c": self.temperature_change_c,
+            "horizontal_axes": "the loop's integral correction at the end, moved to the end's "
+                               "temperature along the fitted temperature slope",
+            "vertical_axis": "mean of the gyro along the vertical, moved to the end's "
+                             "temperature along the fitted temperature slope",
+            "sigma_parts": {k: v.tolist() for k, v in self.sigma_parts.items()},
+            "drift_over_time": {"t_s": self.t.tolist(), "drift": self.drift.tolist(),
+                                "axes": "horizontal only (the loop does not see the vertical)"},
             "notes": self.notes,
         }
         return obj
+
+
+MIN_TEMP_SLOPE_C = 0.3
+"""A temperature range (°C, 5 s means) below which no temperature slope is fitted."""
+TEMP_WARNING_C = 0.5
+"""A temperature change over the pre-flight (°C) that is warned of."""
+BIN_S = 5.0
+"""The bins of the wander and slope fits, s."""
+
+
+@dataclass
+class _Wander:
+    temp_smooth: np.ndarray | None
+    """The temperature, 5 s running mean, °C (None: no temperature)."""
+    slope: np.ndarray
+    """The gyro bias' temperature slope, rad/s/°C (zeros when not fitted)."""
+    slope_sigma: np.ndarray
+    q2: np.ndarray
+    """The bias' random-walk rate beyond the slope, rad²/s³ per axis."""
+
+
+def _wander(g: np.ndarray, t: np.ndarray, temp: np.ndarray | None,
+            rate_hz: float) -> _Wander:
+    """The gyro's slow change over a still recording from bin means (:data:`BIN_S`): a
+    temperature slope fitted when the temperature moves (≥ :data:`MIN_TEMP_SLOPE_C`), and the
+    random-walk rate of what is left, from the increments of consecutive bins less their
+    noise (as calibrate's gyro_bias does with consecutive poses)."""
+    from scipy.ndimage import uniform_filter1d
+
+    span = float(t[-1] - t[0])
+    width = min(BIN_S, span / 8.0)
+    k = np.minimum(((t - t[0]) / width).astype(int), max(1, int(span / width)) - 1)
+    nb = int(k.max()) + 1
+    cnt = np.bincount(k, minlength=nb).astype(float)
+    ok = cnt > 0
+    gm = np.stack([np.bincount(k, g[:, j], nb) for j in range(3)], axis=1)[ok] / cnt[ok, None]
+    tb = np.bincount(k, t, nb)[ok] / cnt[ok]
+    # each bin mean's noise from the difference of its two halves' means (a mean of white
+    # noise over a bin varies by a quarter of that difference's square), pooled over the bins
+    half = (((t - t[0]) / width) % 1.0 >= 0.5).astype(int)
+    kh = 2 * k + half
+    ch = np.maximum(np.bincount(kh, minlength=2 * nb).astype(float), 1.0)
+    hm = np.stack([np.bincount(kh, g[:, j], 2 * nb) for j in range(3)], axis=1) / ch[:, None]
+    both = (np.bincount(kh, minlength=2 * nb).reshape(nb, 2) > 0).all(axis=1)
+    hd = (hm[0::2] - hm[1::2])[both]
+    noise2 = np.broadcast_to((hd ** 2).mean(axis=0) / 4.0 if len(hd) else np.zeros(3),
+                             gm.shape)
+    temp_s = None
+    slope = np.zeros(3)
+    slope_sigma = np.zeros(3)
+    resid = gm - gm.mean(axis=0)
+    if temp is not None:
+        temp_s = uniform_filter1d(np.asarray(temp, float), max(1, int(round(BIN_S * rate_hz))),
+                                  mode="nearest")
+        th = np.bincount(k, temp_s, nb)[ok] / cnt[ok]
+        dth = th - th.mean()
+        sxx = float(dth @ dth)
+        if th.max() - th.min() >= MIN_TEMP_SLOPE_C and len(th) >= 3:
+            slope = dth @ resid / sxx
+            resid = resid - dth[:, None] * slope
+            s2 = (resid ** 2).sum(axis=0) / (len(th) - 2)
+            slope_sigma = np.sqrt(s2 / sxx)
+    q2 = np.zeros(3)
+    if len(tb) >= 3 and span > 0:
+        dm = np.diff(resid, axis=0)
+        expected = noise2[1:] + noise2[:-1]
+        q2 = np.maximum(0.0, (dm ** 2 - expected).sum(axis=0)) / float(tb[-1] - tb[0])
+    return _Wander(temp_s, slope, slope_sigma, q2)
 
 
 def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_PREFLIGHT,
@@ -105,14 +187,30 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
     q, d = preflight_loop(g, a, t, initial_attitude(a, data.rate_hz), settings)
     drift = sensor_drift(q, d)
     up = quat.rotate_inverse(q[-1], np.array([0.0, 0.0, 1.0]))
-    # horizontal: the loop's reading at the end, its σ the spread over the last T_max
+    wb = _wander(g, t, data.temp, data.rate_hz)
+    # how the loop's end reading weighs the bias over time: its lag behind the end (a ramp's
+    # response) and the temperature it holds for (the temperature's response)
+    span = float(t[-1] - t[0])
+    temp_s = wb.temp_smooth
+    x = np.zeros((len(t), 2))
+    x[:, 1] = 1e-4 * (t - t[-1]) / span
+    if temp_s is not None:
+        x[:, 0] = 1e-4 * (temp_s - temp_s[-1])
+    r = loop_response(t, a.mean(axis=0), x, settings) / 1e-4
+    lag_h = max(0.0, -float(r[1]) * span)
+    dtemp_h = float(r[0])  # the loop's temperature minus the end's, °C
+    dtemp_v = 0.0 if temp_s is None else float(temp_s.mean() - temp_s[-1])
+    lag_v = 0.5 * span
+    # horizontal: the loop's reading at the end, moved along the temperature slope to the
+    # end's temperature; its noise the spread over the last T_max
     tail = t >= t[-1] - min(settings.max_time_constant_s, 0.5 * data.duration_s)
-    horiz = drift[-1] - up * float(up @ drift[-1])
+    c_h = wb.slope - up * float(up @ wb.slope)
+    horiz = drift[-1] - up * float(up @ drift[-1]) - c_h * dtemp_h
     h_sigma = drift[tail].std(axis=0)
-    # vertical: the mean gyro along up (its σ with a 0.1 s correlation time)
+    # vertical: the mean gyro along up (its σ with a 0.1 s correlation time), moved likewise
     along = g @ up
     n_eff = max(1.0, len(g) / max(1.0, 0.1 * data.rate_hz))
-    v_mean = float(along.mean())
+    v_mean = float(along.mean()) - float(up @ wb.slope) * dtemp_v
     v_sigma = float(along.std() / math.sqrt(n_eff))
     notes = []
     earth = "not removed (give --latitude)"
@@ -124,7 +222,20 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
         notes.append(f"the horizontal Earth rate Ω·cos B = {math.degrees(h):.4f} deg/s is in the "
                      "horizontal axes' estimate (its direction needs the heading)")
     residual = horiz + up * v_mean
-    sigma = np.sqrt(h_sigma ** 2 * (1 - up ** 2) + (v_sigma * up) ** 2 + math.radians(0.005) ** 2)
+    # the same horizontal bias by the mean gyro moved to the end's temperature: where the
+    # loop's reading differs (its attitude integration rectifies rotor vibration, a random
+    # walk it weighs differently), σ holds the difference
+    direct = g.mean(axis=0) - wb.slope * dtemp_v
+    gap_h = (horiz - (direct - up * float(up @ direct))) ** 2
+    # 1σ (README, calibrate --method preflight): the noise of each reading, the bias' wander
+    # between what the reading averages and the end (a random walk of rate q² over the lag:
+    # q²·lag·2/3, the mean over a span D: q²·D/3), the temperature slope's own error over the
+    # temperature moved, and a 0.005 deg/s floor
+    u2 = up ** 2
+    noise2 = h_sigma ** 2 * (1 - u2) + (v_sigma * up) ** 2
+    wander2 = wb.q2 * 2.0 / 3.0 * (lag_h * (1 - u2) + lag_v * u2)
+    temp2 = wb.slope_sigma ** 2 * (dtemp_h ** 2 * (1 - u2) + dtemp_v ** 2 * u2)
+    sigma = np.sqrt(noise2 + wander2 + temp2 + gap_h + math.radians(0.005) ** 2)
     m = np.eye(3) if base is None else base.gyro_matrix
     b0 = np.zeros(3) if base is None else base.gyro_bias
     warnings = []
@@ -138,7 +249,24 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
         if other is not None:  # the file written would keep that board's matrices (session 4 T14)
             warnings.append(other + "; the file written keeps its accelerometer part and gyro "
                             "matrix under the new bias")
+    temp_end: float | None = None
+    temp_change: float | None = None
+    if temp_s is not None and data.temp is not None:
+        n5 = max(1, int(round(BIN_S * data.rate_hz)))
+        temp_end = float(np.mean(data.temp[-n5:]))
+        temp_change = temp_end - float(np.mean(data.temp[:n5]))
+        modelled = base is not None and base.temperature is not None
+        if abs(temp_change) >= TEMP_WARNING_C and not modelled:
+            warnings.append(
+                f"the temperature changed by {temp_change:+.1f} °C during the pre-flight "
+                f"(to {temp_end:.1f} °C at the end): the gyro bias moved with it (fitted "
+                f"slope {np.round(np.degrees(wb.slope), 4).tolist()} deg/s/°C); the bias given "
+                "is the one at the end (take-off) and its σ includes the slope, but it will "
+                "keep moving as the board warms in flight; calibrate the temperature "
+                "dependence (imucal tempcal) and give that file with --calibration")
     k = max(1, int(math.ceil(len(t) / 200)))
+    parts = {"noise": np.sqrt(noise2), "wander": np.sqrt(wander2),
+             "temperature_slope": np.sqrt(temp2), "loop_vs_mean": np.sqrt(gap_h)}
     return PreflightResult(residual, sigma, b0 + np.linalg.solve(m, residual), up,
                            data.duration_s, frac, t[::k], drift[::k], earth, base, notes,
-                           warnings)
+                           warnings, temp_end, temp_change, parts)

@@ -36,7 +36,8 @@ def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
     console.print(f"{escape(data.name)}: pre-flight gyro calibration over {res.seconds:.1f} s "
                   f"({res.still_fraction:.0%} still)")
     deg = np.degrees
-    console.print("  residual gyro bias, deg/s: " + ", ".join(
+    at = "" if res.temperature_c is None else f", {res.temperature_c:.1f} °C"
+    console.print(f"  residual gyro bias at the end (take-off{at}), deg/s: " + ", ".join(
         f"{ax} {deg(v):+.4f} ± {deg(s):.4f}" for ax, v, s in zip(
             "xyz", res.residual_bias, res.sigma, strict=True)))
     console.print(f"  horizontal axes from the loop's integral correction, the vertical "

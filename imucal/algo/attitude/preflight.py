@@ -145,3 +145,26 @@ def sensor_drift(q: np.ndarray, d: np.ndarray) -> np.ndarray:
 def running_mean(x: np.ndarray) -> np.ndarray:
     """The mean of the first k+1 samples at every k (plain averaging as data come in)."""
     return np.cumsum(x, axis=0) / np.arange(1, len(x) + 1)[:, None]
+
+
+def loop_response(t: np.ndarray, accel_mean: np.ndarray, x: np.ndarray,
+                  settings: PreflightSettings = DEFAULT_PREFLIGHT) -> np.ndarray:
+    """How the loop's drift at the last sample weighs a horizontal gyro input over time: the
+    loop run without noise on a still board (``accel_mean`` constant) whose horizontal gyro
+    input is each column of ``x`` (N×2, rad/s, small: the loop is linear there), one column per
+    horizontal axis (the loop is the same about both). Returns the drift at the end along
+    each: Σₖ hₖ·xₖ for the loop's weights h (Σ h = 1)."""
+    from imucal.algo.attitude.tilt import tilt_quaternion
+
+    q0 = tilt_quaternion(np.asarray(accel_mean, float))
+    up = quat.rotate_inverse(q0, np.array([0.0, 0.0, 1.0]))
+    h1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    h1 /= np.linalg.norm(h1)
+    h2 = np.cross(up, h1)
+    x = np.asarray(x, float)
+    gyro = x[:, :1] * h1 + x[:, 1:2] * h2
+    accel = np.broadcast_to(np.asarray(accel_mean, float), gyro.shape)
+    q, d = preflight_loop(gyro, accel, t, q0, settings)
+    dr = sensor_drift(q[-1:], d[-1:])[0]
+    return np.array([dr @ h1, dr @ h2])
+
