@@ -290,3 +290,43 @@ def test_a_command_loads_only_its_own_module():
                           capture_output=True, text=True, timeout=300, check=True)
     assert json.loads(proc.stdout)["samples"] > 0
     assert proc.stderr.strip().splitlines()[-1] == "['imucal.commands.common', 'imucal.commands.info']"
+
+
+def _inputs_named(tmp_path):
+    """Bad inputs of each kind in tmp_path/sub: (file, its bytes)."""
+    from imucal.session.model import SensorConfig
+    from imucal.session.writer import SessionWriter
+
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    (sub / "bad.csv").write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.01,0,0,x,0,0,0\n")
+    (sub / "rec.csv").write_text("t,ax,ay,az,gx,gy,gz\n" + "".join(
+        f"{i / 100:.2f},0,0,9.8,0,0,0\n" for i in range(200)))
+    (sub / "cal.json").write_text("{not json")
+    (sub / "e.ulg").write_bytes(b"")
+    empty = sub / "none.mcap"
+    SessionWriter(empty, SensorConfig()).close()
+    return sub
+
+
+@pytest.mark.parametrize(("args", "named"), [
+    (("drift", "{sub}/bad.csv"), "{sub}/bad.csv: line 3, column az"),
+    (("info", "{sub}/e.ulg"), "{sub}/e.ulg: the file is empty (0 bytes)"),
+    (("export", "{sub}/none.mcap", "-o", "out.csv"), "{sub}/none.mcap: the session holds no"),
+    (("fuse", "{sub}/rec.csv", "--calibration", "{sub}/cal.json"), "{sub}/cal.json: not valid"),
+    (("import", "{sub}/rec.csv", "-o", "x.mcap"), "{sub}/rec.csv is not a flight log"),
+    (("repair", "{sub}/rec.csv", "-o", "x.mcap"), "{sub}/rec.csv is a CSV"),
+    (("drift", "{sub}/rec.csv", "--window", "100"), "{sub}/rec.csv: 200 samples is too short"),
+])
+@pytest.mark.parametrize("form", ["relative", "absolute"])
+def test_errors_name_an_input_as_the_user_gave_it(tmp_path, monkeypatch, args, named, form):
+    """Leftover: errors named inputs by their full path in some places (a missing file, a
+    directory) and by their file name in others (a damaged CSV, session, log or calibration
+    file), so an error about one of two `bad.csv` in different folders did not say which. Every
+    error names the input as it was given: relative stays relative, absolute absolute."""
+    sub = _inputs_named(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    given = "sub" if form == "relative" else str(sub)
+    proc = run_here(*(a.format(sub=given) for a in args), check=False)
+    assert_one_line_error(proc)
+    assert proc.stderr.startswith(f"imucal: error: {named.format(sub=given)}"), proc.stderr

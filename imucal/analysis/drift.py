@@ -262,7 +262,7 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
     if data.n < 10 * clip.window:
         smaller = (f", or give a --window of at most {data.n // 10:,}" if data.n >= 20
                    else "")
-        raise ImucalError(f"{data.name}: {data.n:,} samples is too short for drift statistics "
+        raise ImucalError(f"{data.shown}: {data.n:,} samples is too short for drift statistics "
                           f"in windows of {clip.window:,} samples; record at least "
                           f"{10 * clip.window:,} samples (10 windows){smaller}")
     warnings: list[str] = []

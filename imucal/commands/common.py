@@ -197,15 +197,15 @@ def load_reference(data: ImuData, reference: Path | None):
         if data.log_reference_q is None:
             from imucal.errors import ImucalError
 
-            raise ImucalError(f"{data.name}: --reference log needs a flight log with its own "
+            raise ImucalError(f"{data.shown}: --reference log needs a flight log with its own "
                               "attitude estimate (PX4 vehicle_attitude, ArduPilot ATT/AHR2, a ROS "
                               "Imu orientation); this input has none")
-        _coverage(data, data.log_reference_q, f"{data.name}'s own attitude")
+        _coverage(data, data.log_reference_q, f"{data.shown}'s own attitude")
         return data.log_reference_q
     if reference is None:
         q = reference_on(data)
         if q is not None:  # a damaged session may have lost some of its truth
-            _coverage(data, q, f"{data.name}'s ground truth")
+            _coverage(data, q, f"{data.shown}'s ground truth")
         return q
     import warnings
 
@@ -216,11 +216,11 @@ def load_reference(data: ImuData, reference: Path | None):
         warn(str(w.message))
         data.load_warnings.append(str(w.message))
     clock: list[str] = []
-    q = reference_on(data, t_ref, q_ref, reference.name, clock)
+    q = reference_on(data, t_ref, q_ref, str(reference), clock)  # as the user named it
     for m in clock:  # which clock its t was read on, when the input's own clock is not 0
         warn(m)
         data.load_warnings.append(m)
-    _coverage(data, q, reference.name)
+    _coverage(data, q, str(reference))
     return q
 
 

@@ -87,11 +87,11 @@ def export_cmd(
 
     truth = data.truth_q if data.truth_q is not None else data.log_reference_q
     if reference is not None and truth is None:
-        raise ImucalError(f"{session.name} has no ground truth or log attitude; drop --reference")
+        raise ImucalError(f"{session} has no ground truth or log attitude; drop --reference")
     if frame == "log":
         if not converted_from_frd(data):
             raise ImucalError(
-                f"{session.name}: --frame log writes a PX4/ArduPilot log's FRD frame, and this "
+                f"{session}: --frame log writes a PX4/ArduPilot log's FRD frame, and this "
                 f"{_input_kind(data)} was recorded in imucal's sensor frame (no other frame to "
                 "go back to): drop --frame log")
         data = replace(data, accel=data.accel * FRD_TO_SENSOR, gyro=data.gyro * FRD_TO_SENSOR)

@@ -60,7 +60,7 @@ def import_cmd(
     refuse_existing("-o", output, force)
     data = load_input(log, imu=imu, topic=topic)
     if data.log_info is None:
-        raise ImucalError(f"{log.name} is not a flight log (.ulg, .bin, ROS 2 bag): sessions and "
+        raise ImucalError(f"{log} is not a flight log (.ulg, .bin, ROS 2 bag): sessions and "
                           "CSVs are read directly by every command")
     with atomic_output(output) as tmp:
         res = import_log(data, tmp, ros_imu=ros_imu,

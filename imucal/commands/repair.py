@@ -77,15 +77,15 @@ def refuse_what_repair_does_not_take(path: Path) -> None:
         what = {"ulog": "a PX4 ULog", "dataflash": "an ArduPilot DataFlash log",
                 "rosbag": "a ROS bag"}[kind]
         raise ImucalError(
-            f"{path.name} is {what}: flight logs need no repair (every command reads a damaged "
-            f"log as far as it is sound and says what it skipped); `imucal import {path.name} "
+            f"{path} is {what}: flight logs need no repair (every command reads a damaged "
+            f"log as far as it is sound and says what it skipped); `imucal import {path} "
             "-o SESSION.mcap` makes a session of it")
     if is_session_file(path):
         return
     if csv_table_kind(path) is not None or path.suffix.lower() == ".csv":
-        raise ImucalError(f"{path.name} is a CSV: imucal repair rewrites a damaged session "
+        raise ImucalError(f"{path} is a CSV: imucal repair rewrites a damaged session "
                           ".mcap; a CSV is read as it is (fix or remove a bad row by hand)")
-    raise ImucalError(f"{path.name}: not an MCAP session (neither its first nor its last bytes "
+    raise ImucalError(f"{path}: not an MCAP session (neither its first nor its last bytes "
                       "are MCAP's magic): imucal repair rewrites a damaged session .mcap, and "
                       "this file is not one")
 

@@ -94,7 +94,7 @@ def report_cmd(
     q_true = load_reference(raw, reference)
     att = None
     if attitude is not None:
-        att = attitude_on(raw, *read_attitude_csv(attitude), attitude.name)
+        att = attitude_on(raw, *read_attitude_csv(attitude), str(attitude))
     info = describe_session(session, raw, decoded) if decoded is not None else None
     del decoded  # the session's raw arrays are not needed further: not kept through the
     # analysis (90 B per sample; issue 19 item 5)

@@ -237,21 +237,21 @@ def read_calibration_json(path: str | Path) -> dict[str, Any]:
         raise ImucalError(f"{path}: is not a file (a directory?); give the calibration .json "
                           "that `imucal calibrate -o` wrote")
     if path.stat().st_size > MAX_FILE_BYTES:
-        raise ImucalError(f"{path.name}: {path.stat().st_size:,} bytes is not a calibration "
+        raise ImucalError(f"{path}: {path.stat().st_size:,} bytes is not a calibration "
                           f"file (they are a few kB; at most {MAX_FILE_BYTES:,} bytes are read)")
     try:
         d = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ImucalError(f"{path.name}: not valid JSON ({exc.args[0] if exc.args else exc})") from None
+        raise ImucalError(f"{path}: not valid JSON ({exc.args[0] if exc.args else exc})") from None
     except RecursionError:
-        raise ImucalError(f"{path.name}: nested too deeply to be a calibration file") from None
-    _check_format(d, path.name)
+        raise ImucalError(f"{path}: nested too deeply to be a calibration file") from None
+    _check_format(d, str(path))
     return d
 
 
 def read_calibration(path: str | Path) -> Calibration:
     """Load and validate a calibration file (the model; the extra keys are not read back)."""
-    return from_json(read_calibration_json(path), Path(path).name)
+    return from_json(read_calibration_json(path), str(path))
 
 
 def _check_format(d: Any, where: str) -> None:

@@ -116,31 +116,31 @@ def _read_table(path: Path, required: tuple[str, ...], what: str
         long_row = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", first)
         if long_row:  # pandas' tokenizer words it for its own developers
             want, line, saw = long_row.groups()
-            raise ImucalError(f"{path.name}: line {line} has {saw} fields, expected {want} (one "
+            raise ImucalError(f"{path}: line {line} has {saw} fields, expected {want} (one "
                               "per header column); fix or remove that row") from None
-        raise ImucalError(f"{path.name}: not a readable CSV ({first})") from None
+        raise ImucalError(f"{path}: not a readable CSV ({first})") from None
     header = _raw_rows(path, 0)
     names = [] if header is None else [f.strip().lower() for f in header[1]]
     for i, name in enumerate(names):
         if name and name in names[:i]:
-            raise ImucalError(f"{path.name}: column {name} appears twice in the header (names "
+            raise ImucalError(f"{path}: column {name} appears twice in the header (names "
                               "are read in any case); remove or rename one of them")
     cols = {str(c).strip().lower(): c for c in df.columns}
     missing = [c for c in required if c not in cols]
     if missing and len(df.columns) == 1 and ";" in str(df.columns[0]):
-        raise ImucalError(f"{path.name}: the columns are separated by semicolons; imucal reads "
+        raise ImucalError(f"{path}: the columns are separated by semicolons; imucal reads "
                           f"comma-separated CSV with decimal points (header "
                           f"{','.join(required)}): export it that way")
     if missing:
         raise ImucalError(
-            f"{path.name}: {what} CSV lacks column(s) {', '.join(missing)} "
+            f"{path}: {what} CSV lacks column(s) {', '.join(missing)} "
             f"(has: {', '.join(cols) or 'none'}); the header must name {', '.join(required)}"
         )
     cut = _cut_last_line(path) if len(df) else None
     if cut is not None:  # a file cut while being written: its last row is not whole
         df = df.iloc[:-1]
     if len(df) == 0:
-        raise ImucalError(f"{path.name}: the CSV has a header but no data rows"
+        raise ImucalError(f"{path}: the CSV has a header but no data rows"
                           + (f" ({cut})" if cut else ""))
     _check_short_rows(df, cols, required, path)
     return df, cols, cut
@@ -223,7 +223,7 @@ def _check_short_rows(df: pd.DataFrame, cols: dict, required: tuple[str, ...],
     for i in np.flatnonzero(empty)[:1000]:
         raw = _raw_rows(path, int(i) + 1)
         if raw is not None and len(raw[1]) <= last:
-            raise ImucalError(f"{path.name}: line {raw[0]} has {len(raw[1])} field(s), expected "
+            raise ImucalError(f"{path}: line {raw[0]} has {len(raw[1])} field(s), expected "
                               f"{len(df.columns)} (one per header column); fix or remove that "
                               "row")
 
@@ -240,7 +240,7 @@ def _numeric(df: pd.DataFrame, cols: dict, name: str, path: Path) -> np.ndarray:
         kind = "is empty or NaN" if pd.isna(raw) or str(raw).strip().lower() in ("nan", "") \
             else f"is not a number ({str(raw)[:20]!r})"
         raise ImucalError(
-            f"{path.name}: line {i + 2}, column {name} {kind}; fix or remove that row "
+            f"{path}: line {i + 2}, column {name} {kind}; fix or remove that row "
             f"({int(bad.sum())} bad value(s) in {name})"
         )
     return values
@@ -251,7 +251,7 @@ def check_time(t: np.ndarray, path: Path) -> None:
     if d.size and (d <= 0).any():
         i = int(np.flatnonzero(d <= 0)[0]) + 1
         raise ImucalError(
-            f"{path.name}: time goes {'backwards' if d[i - 1] < 0 else 'nowhere'} at line {i + 2} "
+            f"{path}: time goes {'backwards' if d[i - 1] < 0 else 'nowhere'} at line {i + 2} "
             f"(t = {t[i - 1]:.6g} then {t[i]:.6g}); t must increase strictly — sort the rows or "
             "remove duplicates"
         )
@@ -328,7 +328,7 @@ def check_rate(rate_hz: float, path: Path) -> None:
     if math.isfinite(rate_hz) and rate_hz < mpu6050.MIN_RATE_HZ:
         period = 1.0 / rate_hz
         raise ImucalError(
-            f"{path.name}: the rows are {period:.4g} apart in t, a rate of {rate_hz:.3g} Hz, "
+            f"{path}: the rows are {period:.4g} apart in t, a rate of {rate_hz:.3g} Hz, "
             f"below the MPU-6050's slowest ({mpu6050.MIN_RATE_HZ:.1f} Hz): t must be in "
             "seconds — if it is in milliseconds, divide it by 1000 (microseconds: by 10⁶)")
 
@@ -351,7 +351,7 @@ def read_reference_csv(path: str | Path, what: str = "reference",
     norm = np.linalg.norm(q, axis=-1)
     if (np.abs(norm - 1) > 0.01).any():
         i = int(np.flatnonzero(np.abs(norm - 1) > 0.01)[0])
-        raise ImucalError(f"{path.name}: line {i + 2}: quaternion norm {norm[i]:.4g}, expected 1")
+        raise ImucalError(f"{path}: line {i + 2}: quaternion norm {norm[i]:.4g}, expected 1")
     return t, q / norm[:, None]
 
 

@@ -70,9 +70,17 @@ class ImuData:
     (truncation, skipped chunks, how many samples were recovered) or a flight log, and a
     calibration applied outside its temperatures; commands print them once on stderr and in
     --json "warnings"."""
+    path: str = ""
+    """The input as the user named it (the path given on the command line): what errors about
+    it name (``name`` is its file name, what the outputs record)."""
     t0_s: float = 0.0
     """The input's own clock at its first sample, s: a CSV's first t (``t`` is re-zeroed), so a
     reference CSV on the same clock is read on it (docs/conventions.md §3.2); 0 otherwise."""
+
+    @property
+    def shown(self) -> str:
+        """How errors name the input: the path as given, else its name."""
+        return self.path or self.name
 
     @property
     def n(self) -> int:

@@ -66,12 +66,17 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
         release()  # the reader's and the decoding's freed heap, before the analysis adds to it
         data.notes.extend(found)
         data.load_warnings.extend(found)
+        data.path = str(path)
         if session.samples == 0:
             raise ImucalError(no_samples_reason(session, path))
         return _enough(data, path), session
     if kind != "csv":
-        return _enough_log(read_log(path, sel, kind), path), None
-    return plausible_csv(_enough(read_imu_csv(path, units), path), path, units), None
+        log = read_log(path, sel, kind)
+        log.path = str(path)
+        return _enough_log(log, path), None
+    data = read_imu_csv(path, units)
+    data.path = str(path)
+    return plausible_csv(_enough(data, path), path, units), None
 
 
 def _input_kind(path: Path, sel: SourceSelection) -> str:
@@ -91,7 +96,7 @@ def _input_kind(path: Path, sel: SourceSelection) -> str:
         raise ImucalError(f"{path}: is a directory (and not a ROS 2 bag: no metadata.yaml); give "
                           "a session .mcap, a flight log (.ulg, .bin) or a contract .csv")
     if sel.imu not in (None, 0):
-        raise ImucalError(f"{path.name}: --imu {sel.imu}: an imucal session or CSV holds one IMU")
+        raise ImucalError(f"{path}: --imu {sel.imu}: an imucal session or CSV holds one IMU")
     if path.suffix.lower() == ".mcap" or is_session_file(path):
         return "session"
     return "csv"
@@ -162,9 +167,9 @@ def no_samples_reason(session: Session, path: Path,
 
         lost = (f"all {session.dropped:,} samples were in damaged chunks" if session.dropped
                 else "every chunk of samples is damaged or missing")
-        return (f"{path.name}: {truncation_reason(session)}: no sample could be recovered "
+        return (f"{path}: {truncation_reason(session)}: no sample could be recovered "
                 f"({lost}), {consequence}")
-    return f"{path.name}: the session holds no samples"
+    return f"{path}: the session holds no samples"
 
 
 STILL_GYRO_RAD_S = 0.1
@@ -259,14 +264,14 @@ def _enough_log(data: ImuData, path: Path) -> ImuData:
         damage = (data.log_info or {}).get("warnings") or []
         why = f" — {damage[0]}" + (f" (and {len(damage) - 1} more)" if len(damage) > 1 else "") \
             if damage else ""
-        raise ImucalError(f"{path.name}: {data.n} sample(s): at least {MIN_SAMPLES} are needed "
+        raise ImucalError(f"{path}: {data.n} sample(s): at least {MIN_SAMPLES} are needed "
                           f"(a sample rate needs two){why}")
     return data
 
 
 def _check_enough(n: int, path: Path) -> None:
     if n < MIN_SAMPLES:
-        raise ImucalError(f"{path.name}: {n} sample(s): at least {MIN_SAMPLES} are needed "
+        raise ImucalError(f"{path}: {n} sample(s): at least {MIN_SAMPLES} are needed "
                           "(a sample rate needs two)")
 
 
@@ -312,7 +317,7 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
             opt = (f"--accel-unit {u.accel_unit}" if name == "accel"
                    else f"--gyro-unit {u.gyro_unit}")
             raise ImucalError(
-                f"{path.name}: {name} reaches {peak:.4g} {unit}, beyond anything an MPU-6050 "
+                f"{path}: {name} reaches {peak:.4g} {unit}, beyond anything an MPU-6050 "
                 f"measures (±{ACCEL_LIMIT_G / 2:g} g, ±{GYRO_LIMIT_DPS / 2:g} deg/s): check "
                 f"{opt} and the ranges")
     norm = float(np.median(np.linalg.norm(data.accel, axis=1))) / G0
@@ -320,6 +325,6 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
         hint = (f"--accel-range {u.accel_range}" if u.accel_unit == "counts"
                 else f"--accel-unit {u.accel_unit}")
         raise ImucalError(
-            f"{path.name}: the accelerometer's median magnitude is {norm:.3g} g, not about 1 g "
+            f"{path}: the accelerometer's median magnitude is {norm:.3g} g, not about 1 g "
             f"(gravity): the file's unit does not match {hint}")
     return data

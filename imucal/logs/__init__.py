@@ -57,8 +57,8 @@ def read_log(path: str | Path, selection: SourceSelection = DEFAULT_SELECTION,
     path = Path(path)
     kind = kind or log_kind(path)
     if kind not in KINDS:
-        raise ImucalError(f"{path.name}: not a PX4 ULog, ArduPilot DataFlash log or ROS 2 bag")
-    return to_imu_data(read_raw(path, kind, selection), path.name)
+        raise ImucalError(f"{path}: not a PX4 ULog, ArduPilot DataFlash log or ROS 2 bag")
+    return to_imu_data(read_raw(path, kind, selection), path.name, str(path))
 
 
 __all__ = ["DEFAULT_SELECTION", "KINDS", "SourceSelection", "log_kind", "read_log", "read_raw"]

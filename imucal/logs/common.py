@@ -507,7 +507,7 @@ def _clean(log: LogImu, t: np.ndarray) -> np.ndarray:
     return t
 
 
-def to_imu_data(log: LogImu, name: str):
+def to_imu_data(log: LogImu, name: str, shown: str = ""):
     """ImuData (t from the first sample; the log time of t = 0 in log_info) for the analyses.
     Samples no IMU produced and time stamps out of sequence are dropped with a warning
     (:func:`_clean`); the source's figures are those of the samples kept."""
@@ -524,7 +524,7 @@ def to_imu_data(log: LogImu, name: str):
     n_read = t.size
     t = _clean(log, t)
     if t.size == 0:
-        raise ImucalError(f"{name}: the source {log.source.label} holds no samples")
+        raise ImucalError(f"{shown or name}: the source {log.source.label} holds no samples")
     if t.size != n_read:
         rate_s, dur_s, gaps_s = describe_stream(t)
         log.source.samples, log.source.rate_hz = int(t.size), rate_s

@@ -521,7 +521,7 @@ def _type_collisions(reader) -> dict[str, str]:
 
 def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
     """The selected IMU source of an ArduPilot DataFlash log (see the module docstring)."""
-    name = path.name
+    name = str(path)  # the log as the user named it, for the errors
     if path.is_file() and path.stat().st_size == 0:
         raise ImucalError(f"{name}: the file is empty (0 bytes): the log was not written or "
                           "copied; copy the .bin from the flight controller's SD card again")

@@ -66,7 +66,7 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = 
         raise ImucalError("imucal import reads flight logs (.ulg, .bin, ROS 2 bags); a session "
                           "or CSV needs no import")
     if not data.rate_hz > 0:
-        raise ImucalError(f"{data.name}: the source has no sample rate (fewer than 2 samples)")
+        raise ImucalError(f"{data.shown}: the source has no sample rate (fewer than 2 samples)")
     peak_a = float(np.abs(data.accel).max())
     peak_g = float(np.abs(data.gyro).max())
     ar = finest_range(peak_a, mpu6050.ACCEL_RANGES, mpu6050.accel_scale)

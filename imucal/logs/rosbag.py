@@ -106,7 +106,7 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import Stores, get_typestore
 
-    name = path.name
+    name = str(path)  # the log as the user named it, for the errors
     bag = bag_path(path)
     notes: list[str] = []
     warns: list[str] = []

@@ -38,13 +38,13 @@ def read_tclr(path: str | Path, imu: int | None = None) -> tuple[int, TclrBins, 
     path = Path(path)
     if not path.is_file() or not looks_like_dataflash(path):
         # checked first: pymavlink reads any bytes, printing a line per bad record
-        raise ImucalError(f"{path.name} is not an ArduPilot DataFlash log (.bin): --tclr reads "
+        raise ImucalError(f"{path} is not an ArduPilot DataFlash log (.bin): --tclr reads "
                           "the TCLR learning records ArduPilot logs; drop --tclr for other "
                           "recordings")
     try:
         reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
     except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on damage
-        raise ImucalError(f"{path.name}: not a readable DataFlash log ({type(exc).__name__}: "
+        raise ImucalError(f"{path}: not a readable DataFlash log ({type(exc).__name__}: "
                           f"{exc})") from None
     rows: list[tuple[int, int, float, float, float, float, int]] = []
     try:
@@ -54,14 +54,14 @@ def read_tclr(path: str | Path, imu: int | None = None) -> tuple[int, TclrBins, 
     finally:
         reader.filehandle.close()
     if not rows:
-        raise ImucalError(f"{path.name} holds no TCLR records (ArduPilot logs them while it "
+        raise ImucalError(f"{path} holds no TCLR records (ArduPilot logs them while it "
                           "learns a temperature calibration, INS_TCAL1_ENABLE = 2): drop --tclr "
                           "to fit the IMU samples instead")
     a = np.array(rows, dtype=float)
     instances = sorted({int(i) for i in a[:, 0]})
     inst = instances[0] if imu is None else imu
     if inst not in instances:
-        raise ImucalError(f"{path.name}: no TCLR records for IMU instance {inst}; it has "
+        raise ImucalError(f"{path}: no TCLR records for IMU instance {inst}; it has "
                           f"{', '.join(map(str, instances))}")
 
     def bins(stype: int) -> TclrBins:

@@ -387,7 +387,7 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
     """The selected IMU source of a ULog (see the module docstring)."""
     from pyulog import ULog
 
-    name = path.name
+    name = str(path)  # the log as the user named it, for the errors
     size = path.stat().st_size if path.is_file() else -1
     if size == 0:  # as every reader words an empty file (docs/flight-logs.md)
         raise ImucalError(f"{name}: the file is empty (0 bytes): the log was not written or "

@@ -433,7 +433,7 @@ class _Reader:
             return
         if schema.encoding != "ros2msg" or c.message_encoding != "cdr":
             raise ImucalError(
-                f"{self.path.name}: channel {c.topic} has encoding {c.message_encoding!r} with a "
+                f"{self.path}: channel {c.topic} has encoding {c.message_encoding!r} with a "
                 f"{schema.encoding!r} schema, not cdr/ros2msg: it was not written by imucal"
             )
         self.fixed[c.id] = (dtype, _Sink(spec, self.capacity_for(c.id, dtype)))
@@ -455,7 +455,7 @@ class _Reader:
                 return  # another writer's /imu/data (another frame_id): not ours to read
             if length != dtype.itemsize - _HEAD:
                 raise ImucalError(
-                    f"{self.path.name}: a message on {self.channels[cid].topic} has "
+                    f"{self.path}: a message on {self.channels[cid].topic} has "
                     f"{length - _MSG_HEAD} bytes, expected {dtype['payload'].itemsize}: "
                     "wrong schema"
                 )
@@ -1194,7 +1194,7 @@ def _config(r: _Reader, path: Path) -> SensorConfig:
                          ("gyro_range_dps", mpu6050.GYRO_RANGES)):
         if key in values and (values[key].strip() not in {str(a) for a in allowed}):
             raise ImucalError(
-                f"{path.name}: its configuration says {key} = {values[key]!r}, not one of "
+                f"{path}: its configuration says {key} = {values[key]!r}, not one of "
                 f"{', '.join(map(str, allowed))}: the metadata record is damaged, so the raw "
                 "counts cannot be converted")
     dlpf = values.get("dlpf_cfg")
@@ -1229,7 +1229,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     sample_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.SAMPLE_RECORD]
     if not sample_ids and r.truncated:
         raise ImucalError(
-            f"{path.name}: {r.problem or 'the file is damaged'}, before any samples: nothing "
+            f"{path}: {r.problem or 'the file is damaged'}, before any samples: nothing "
             "to recover (the recording stopped while its header was written)")
     if not sample_ids:
         topics = sorted({c.topic for c in r.channels.values()})
@@ -1237,12 +1237,12 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
             c = next(c for c in r.channels.values() if c.topic == ss.SAMPLE_TOPIC)
             schema = r.schemas.get(c.schema_id)
             raise ImucalError(
-                f"{path.name}: channel {ss.SAMPLE_TOPIC} has schema "
+                f"{path}: channel {ss.SAMPLE_TOPIC} has schema "
                 f"{schema.name if schema else c.schema_id!r}, expected {ss.SAMPLE_SCHEMA}: "
                 "not an imucal session"
             )
         raise ImucalError(
-            f"{path.name}: no {ss.SAMPLE_TOPIC} channel (topics: {', '.join(topics) or 'none'}): "
+            f"{path}: no {ss.SAMPLE_TOPIC} channel (topics: {', '.join(topics) or 'none'}): "
             "not an imucal session; export other data to a contract CSV (t, ax..gz) instead"
         )
     s = r.fixed[sample_ids[0]][1].result()
