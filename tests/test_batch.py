@@ -303,3 +303,43 @@ def test_an_empty_input_is_not_the_current_folder(tmp_path, monkeypatch):
     assert r.returncode == 2, r.stdout
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "empty string" in lines[0] and "Traceback" not in r.stderr
+
+
+TEST_BIN = ROOT.parent / "shared" / "data" / "flight_logs" / "test.BIN"
+
+
+@pytest.mark.skipif(not TEST_BIN.exists(), reason="../shared/data not present")
+def test_an_ardupilot_board_is_its_mcu_uid(tmp_path):
+    """Session 4 T6: an ArduPilot board is the MCU unique id of its boot message (pymavlink
+    reads it from the log's MSG records), not its IMU type ids (the same on every board of one
+    model, and printed 1.24673e+06); the parameters are integers as the log holds them; two
+    boards of one model (the UID one digit apart) are two boards; without a UID the file."""
+    from pymavlink import DFReader
+
+    from imucal.batch.identity import board_identity
+    from imucal.io.load import load_imu
+
+    log = DFReader.DFReader_binary(str(TEST_BIN))
+    texts, ins_acc_id = [], None
+    while (m := log.recv_match(type=["MSG", "PARM"])) is not None:
+        if m.get_type() == "MSG":
+            texts.append(m.Message)
+        elif m.Name == "INS_ACC_ID":
+            ins_acc_id = m.Value
+    uid_text = next(x for x in texts if x.startswith("PX4v4 "))  # "PX4v4 <3 words of hex>"
+    uid = uid_text.split(" ", 1)[1]
+    ident = board_identity(TEST_BIN)
+    assert ident["id"] == f"ArduPilot DataFlash:PX4v4 board_uid {uid.upper()}"
+    assert ident["source"] == "ArduPilot DataFlash boot message"
+    meta = load_imu(TEST_BIN).log_info["metadata"]
+    assert meta["param.INS_ACC_ID"] == str(int(ins_acc_id)) and "e+" not in meta["param.INS_ACC_ID"]
+
+    raw = TEST_BIN.read_bytes()
+    words = uid.encode()
+    other = words[:-1] + (b"0" if words[-1:] != b"0" else b"1")
+    twin = tmp_path / "twin.BIN"
+    twin.write_bytes(raw.replace(words, other))
+    assert board_identity(twin)["id"] != ident["id"]
+    nouid = tmp_path / "nouid.BIN"
+    nouid.write_bytes(raw.replace(words, b"x" * len(words)))
+    assert board_identity(nouid) == {"id": "file:nouid.BIN", "source": "file name"}

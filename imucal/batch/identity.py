@@ -5,8 +5,9 @@ From the most specific to the least (the first that the file holds wins):
 1. a session's ``imucal.config`` ``device_id`` / ``serial`` / ``board_id`` (a firmware or capture
    that records one; docs/session-format.md "Metadata records");
 2. a flight log's ids — read directly, or kept by ``imucal import`` in ``imucal.import``: PX4's
-   ``sys_uuid`` (the autopilot) with the IMU's ``device_id``, ArduPilot's ids the same way
-   (docs/flight-logs.md);
+   ``sys_uuid`` (the autopilot) with the IMU's ``device_id``; ArduPilot's MCU unique id from its
+   boot message (``PX4v4 00360029 30365103 31323731``; without one the file name, since its
+   IMU ids are the sensor type's, shared by every board of one model) (docs/flight-logs.md);
 3. a simulated session's unit: the simulator's seed is the unit (the same seed simulates the same
    board, imucal/sim/simulator.py);
 4. otherwise the file itself (each file its own board).
@@ -83,11 +84,16 @@ def _from_log(path: Path, options: dict[str, Any]) -> dict[str, str] | None:
 
 
 def _log_ids(meta: dict[str, Any], fmt: str) -> dict[str, str] | None:
+    if "DataFlash" in fmt:
+        # ArduPilot: the MCU's unique id in the boot message; its IMU ids (INS_ACC_ID, …)
+        # name the sensor type and bus, the same on every board of one model (session 4 T6)
+        uid = meta.get("board_uid")
+        if not uid:
+            return None
+        name = f"{meta['board']} " if meta.get("board") else ""
+        return {"id": f"{fmt}:{name}board_uid {uid}", "source": f"{fmt} boot message"}
     board = next((f"{k} {meta[k]}" for k in LOG_BOARD_KEYS if meta.get(k)), "")
     dev = meta.get("device_id") or ""
-    if not dev:  # ArduPilot: the IMU's ids are parameters (INS_ACC_ID, INS_GYR_ID)
-        dev = "/".join(str(meta[k]) for k in ("param.INS_ACC_ID", "param.INS_GYR_ID")
-                       if meta.get(k))
     if not board and not dev:
         return None
     parts = [p for p in (board, f"device_id {dev}" if dev else "") if p]

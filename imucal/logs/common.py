@@ -10,6 +10,7 @@ q_imucal = q(NED→ENU) ⊗ q(FRD→NED) ⊗ q(sensor→FRD).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import TypedDict
 
@@ -553,3 +554,27 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
         notes=list(log.warnings) + list(log.notes), log_reference_q=ref, log_info=info,
         ros_topic=log.source.topic if log.format == "ros2 bag" else None,
     )
+
+
+def parameter_text(value: float) -> str:
+    """A log parameter as text: an integral value as an integer (an id such as ArduPilot's
+    INS_ACC_ID = 1246730 is not 1.24673e+06), others in %g."""
+    v = float(value)
+    if math.isfinite(v) and v == int(v) and abs(v) < 2 ** 53:
+        return str(int(v))
+    return f"{v:g}"
+
+
+BOOT_UID = re.compile(r"^(?P<board>\S+(?: \S+)*?) (?P<uid>[0-9A-Fa-f]{8}(?: [0-9A-Fa-f]{8}){2,3})$")
+"""ArduPilot's boot message naming the board and its MCU's unique id (three or four 32-bit
+words in hex, e.g. ``PX4v4 00360029 30365103 31323731``; ChibiOS boards:
+``CubeOrange 00340030 3138510F 38383735``)."""
+
+
+def boot_uid(messages: list[str]) -> tuple[str, str] | None:
+    """(board, MCU UID) from the first boot message that names them, else None."""
+    for m in messages:
+        found = BOOT_UID.match(m.strip())
+        if found is not None:
+            return found["board"], found["uid"].upper()
+    return None

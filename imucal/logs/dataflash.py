@@ -31,6 +31,7 @@ from imucal.logs.common import (
     LostSource,
     Source,
     SourceSelection,
+    boot_uid,
     choose,
     clean_aux,
     describe_stream,
@@ -40,6 +41,7 @@ from imucal.logs.common import (
     lost_warning,
     near_name,
     one_bit_apart,
+    parameter_text,
 )
 
 HEAD = b"\xa3\x95"
@@ -685,6 +687,9 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         board = [x for x in texts if x and not x.startswith(("Ardu", "APM"))]
         if board:
             meta["messages"] = " | ".join(board[:4])
+        uid = boot_uid(texts)
+        if uid is not None:  # the board's own identity (docs/batch.md)
+            meta["board"], meta["board_uid"] = uid
     parm = recs.get("PARM")
     last: dict[str, float] = {}
     if parm is not None and "Name" in parm and parm["Name"].dtype.kind == "S" and \
@@ -694,7 +699,7 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         last = {k: v for k, v in zip(names, values, strict=True) if math.isfinite(v)}
         for p in PARAMETERS:
             if p in last:
-                meta[f"param.{p}"] = f"{last[p]:g}"
+                meta[f"param.{p}"] = parameter_text(last[p])
     elif parm is not None:
         warns.append(f"PARM ({recs.held('PARM')}) cannot be read: no Name text and Value "
                      "number in its FMT record (damaged FMT record?): the log's parameters "

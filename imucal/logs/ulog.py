@@ -34,6 +34,7 @@ from imucal.logs.common import (
     frd_to_sensor,
     lost_warning,
     near_name,
+    parameter_text,
     placeholder_temperature,
 )
 
@@ -580,8 +581,8 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
     params = ulog.initial_parameters
     for p in PARAMETERS:
         if p in params:
-            meta[f"param.{p}"] = f"{params[p]:g}" if isinstance(params[p], float) else \
-                str(params[p])
+            meta[f"param.{p}"] = parameter_text(params[p]) if isinstance(params[p], float) \
+                else str(params[p])
     if src.device_id:
         meta["device_id"] = src.device_id
     for s in sources:
