@@ -57,8 +57,34 @@ def test_flight_without_its_still_start(flight):
         # x, y seen by the tilt; z from a hover that keeps turning slowly (≈ 1 deg/s)
         assert np.all(np.abs(err[:2]) < 0.5), (method, err)
         assert abs(err[2]) < 2.0, (method, err)
-        assert any("first rest" in n for n in r.notes), r.notes
+        # its "rest" (t = 17.2 … 18.7 s of the flight) is a slow turn whose yaw rate ramps by
+        # 9 deg/s: not taken for a rest, but said, and the bias σ holds that spread (session 4,
+        # T8: z 0.86 deg/s off with σ 0.47 deg/s, 2.3–3.5σ; now within 1σ on z)
+        assert any("no rest holding one rate: the gyro bias of the steadiest stretch" in n
+                   and "the bias σ includes that spread" in n for n in r.notes), r.notes
+        sigma = np.degrees(r.bias_sigma[-1])
+        assert sigma[2] > 2.0 and abs(err[2]) < sigma[2], (method, err, sigma)
         assert not r.warnings, r.warnings
+
+
+def test_a_ramping_rate_is_not_a_rest():
+    """rest_mask compares each sample with its centred window's mean, which a rate ramping
+    linearly passes; first_rest(strict=True) checks a stretch against its own mean."""
+    from imucal.algo.attitude.offline_bias import first_rest
+
+    fs, n = 200.0, 1200
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(0)
+    gyro = rng.normal(0, np.radians(0.05), (n, 3))
+    accel = np.tile([0.0, 0.0, 9.81], (n, 1)) + rng.normal(0, 0.04, (n, 3))
+    still = gyro.copy()
+    gyro[:, 2] += np.radians(1.0 + 6.0 * (t - 3.0))  # a yaw rate ramping 6 deg/s per second
+    assert first_rest(gyro, accel, t, fs) is not None  # the plain test takes it for a rest
+    assert first_rest(gyro, accel, t, fs, strict=True) is None
+    assert first_rest(still, accel, t, fs, strict=True) == (0, n)  # a rest stays one
+    gyro[600:, 2] = still[600:, 2] + np.radians(18.0)  # a bias held from t = 3 s: found there
+    a, b = first_rest(gyro, accel, t, fs, strict=True)
+    assert 600 <= a < 900 and b == n, (a, b)  # rest_mask starts it a window after the step
 
 
 def test_smoother_on_the_shipped_flight(flight):

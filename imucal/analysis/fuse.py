@@ -305,7 +305,8 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
             q = compensation_euler(g - b, a, t, fs, s.order, s.time_constant_s)
         return FuseResult("compensation", q, None, notes, warnings=warnings)
     if isinstance(s, QuaternionFuse):
-        b_rest, g_rest, b_first = _rest_bias(data, notes)
+        rest_sigma = np.zeros(3)
+        b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
         g_in = g if b_rest is None else g - b_rest
         start = still_start(g_in, a, fs, 1.0)
         if start is not None:
@@ -325,7 +326,8 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
         del g_in
         return _with_rest_bias(FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
                                           _calibration_check(data, b_first)),
-                               data, b_rest, b_first is not None or bool(r.rest.any()))
+                               data, b_rest, b_first is not None or bool(r.rest.any()),
+                               rest_sigma)
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
         q, bq, rest = vqf_run(g - b, a, t, offline=s.offline)
@@ -338,7 +340,8 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
             # T18: offline VQF 23.3° here with its estimate inside its limit, no warning)
             fused = _with_rest_bias(fused, data, None, False)
         return fused
-    b_rest, g_rest, b_first = _rest_bias(data, notes)
+    rest_sigma = np.zeros(3)
+    b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
     settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
     g_in = g if b_rest is None else g - b_rest
     pieces = gap_pieces(t, step_cap(fs))
@@ -353,7 +356,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
     del g_in
     return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
                                       _calibration_check(data, b_first)), data, b_rest,
-                           b_first is not None)
+                           b_first is not None, rest_sigma)
 
 
 UNCALIBRATED_BIAS_DPS = 20.0
@@ -361,14 +364,18 @@ UNCALIBRATED_BIAS_DPS = 20.0
 board nobody calibrated is anywhere within it."""
 
 
-def _rest_bias(data: ImuData, notes: list[str]
+def _rest_bias(data: ImuData, notes: list[str], rest_sigma: np.ndarray
                ) -> tuple[np.ndarray | None, float, np.ndarray | None]:
     """The quaternion filter's and the smoother's starting bias and gravity: when the
     recording does not start still (they align themselves on a still start), the mean gyro of
     its first rest (:func:`first_rest`, anywhere in the recording), removed before they run
     (their own estimates then start near the truth), else None; the norm of the
     accelerometer's mean at that rest (the nominal g0 without one); the rest's mean gyro (None
-    without a rest).
+    without a rest). Without a rest holding one rate (:func:`first_rest` ``strict``) the
+    first that :func:`rest_mask` passes is taken, a slow turn maybe, and ``rest_sigma`` (3,
+    zeros on entry) is set to its rate's spread, by which the bias σ is widened
+    (:func:`_widen`; session 4 T8: a 1 deg/s turn taken for rest put z 0.86 deg/s off with a σ
+    of 0.47).
 
     Both start from a prior of zero ± 0.5 deg/s unless the recording starts still, and judge
     what they see by it: their rest gate refuses a rest whose rate is far from the estimate,
@@ -382,7 +389,11 @@ def _rest_bias(data: ImuData, notes: list[str]
     flight's 10.85 m/s²), so until a rest every yaw rate above 5 deg/s was a turn (the
     smoother's backward pass left out the shipped flight's last 5 s: 3.0–4.0° there against
     1.4–2.7°)."""
-    found = first_rest(data.gyro, data.accel, data.t, data.rate_hz, search_s=math.inf)
+    found = first_rest(data.gyro, data.accel, data.t, data.rate_hz, search_s=math.inf,
+                       strict=True)
+    quasi = found is None
+    if quasi:  # no stretch holding one rate: the steadiest-looking one, its spread its σ
+        found = first_rest(data.gyro, data.accel, data.t, data.rate_hz, search_s=math.inf)
     if found is None:
         return None, mpu6050.G0, None
     i, j = found
@@ -390,6 +401,16 @@ def _rest_bias(data: ImuData, notes: list[str]
     b = data.gyro[i:j].mean(axis=0)
     if still_start(data.gyro, data.accel, data.rate_hz, 1.0) is not None:
         return None, g_rest, b
+    if quasi:
+        spread = data.gyro[i:j].std(axis=0)
+        rest_sigma[:] = spread
+        notes.append(f"no rest holding one rate: the gyro bias of the steadiest stretch (t = "
+                     f"{data.t[i]:.1f} … {data.t[j - 1]:.1f} s, its rate moving by "
+                     f"{np.round(np.degrees(spread), 3).tolist()} deg/s rms: a slow turn, maybe) "
+                     f"removed before the filter, which estimates what is left: "
+                     f"{np.round(np.degrees(b), 4).tolist()} deg/s; the bias σ includes that "
+                     "spread")
+        return b, g_rest, b
     notes.append(f"gyro bias of the first rest (t = {data.t[i]:.1f} … {data.t[j - 1]:.1f} s) "
                  f"removed before the filter, which estimates what is left: "
                  f"{np.round(np.degrees(b), 4).tolist()} deg/s")
@@ -397,7 +418,7 @@ def _rest_bias(data: ImuData, notes: list[str]
 
 
 def _with_rest_bias(r: FuseResult, data: ImuData, b_rest: np.ndarray | None,
-                    rest_seen: bool) -> FuseResult:
+                    rest_seen: bool, rest_sigma: np.ndarray | None = None) -> FuseResult:
     """The result of a method run on the gyro less ``b_rest`` (:func:`_rest_bias`): the bias
     removed added back to its estimate. Without a rest (``rest_seen`` False: none found, nor
     by the method itself) the estimate is the method's own from motion, which starts at zero
@@ -409,6 +430,9 @@ def _with_rest_bias(r: FuseResult, data: ImuData, b_rest: np.ndarray | None,
     if b_rest is not None:
         if r.bias is not None:
             r.bias += b_rest
+        if r.bias_sigma is not None and rest_sigma is not None and np.any(rest_sigma):
+            # the bias removed is uncertain by its stretch's spread (not a rest: _rest_bias)
+            np.sqrt(np.square(r.bias_sigma) + np.square(rest_sigma), out=r.bias_sigma)
         return r
     if rest_seen:
         return r

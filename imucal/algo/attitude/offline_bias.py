@@ -139,19 +139,61 @@ def bias_trajectory(t: np.ndarray, gyro: np.ndarray, rest: np.ndarray,
     return np.stack([np.interp(t, tca, bsa[:, c]) for c in range(3)], axis=1)
 
 
+def _steady_over(x: np.ndarray, thr: float) -> bool:
+    """Every row of ``x`` within ``thr`` (its norm) of the rows' mean."""
+    return bool(np.einsum("ij,ij->i", d := x - x.mean(axis=0), d).max(initial=0.0) < thr * thr)
+
+
+def steady_part(gyro: np.ndarray, accel: np.ndarray, a: int, b: int, m: int,
+                gyro_dps: float = 2.0, acc: float = 0.5) -> tuple[int, int] | None:
+    """The first stretch of at least ``m`` samples within [a, b) whose every gyro and
+    accelerometer sample is within ``gyro_dps`` / ``acc`` of the stretch's own mean (extended
+    a quarter of ``m`` at a time while it stays so), or None.
+
+    :func:`rest_mask` compares each sample with its own centred window's mean, which a rate
+    changing linearly passes whatever its slope: a slow turn whose yaw rate ramps by 6 deg/s
+    per second over 1.5 s (the shipped flight at t = 17 s, up to 5 deg/s) was a "rest", its
+    mean rate taken for bias (z 0.86 deg/s off, session 4 T8). A bias is the rate of a stretch
+    that holds one value, so the stretch is checked against its own mean."""
+    thr_g = math.radians(gyro_dps)
+
+    def ok(i: int, j: int) -> bool:
+        return _steady_over(gyro[i:j], thr_g) and _steady_over(accel[i:j], acc)
+
+    if b - a >= m and ok(a, b):
+        return a, b
+    step = max(1, m // 4)
+    for i in range(a, b - m + 1, step):
+        if ok(i, i + m):
+            j = i + m
+            while j < b and ok(i, min(b, j + step)):
+                j = min(b, j + step)
+            return i, j
+    return None
+
+
 def first_rest(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
-               min_s: float = 1.0, search_s: float = 60.0) -> tuple[int, int] | None:
+               min_s: float = 1.0, search_s: float = 60.0, strict: bool = False,
+               ) -> tuple[int, int] | None:
     """The samples [a, b) of the first rest period (:func:`rest_mask`) of at least ``min_s``
-    within the first ``search_s``, or None when there is none."""
+    within the first ``search_s``, or None when there is none. ``strict``: its samples also
+    steady about the period's own mean (:func:`steady_part`: the first such stretch of a
+    candidate), which a rate ramping through the period is not."""
     if not len(t) or not rate_hz > 0:
         return None
     n = len(t) if math.isinf(search_s) else min(len(t), max(3, int(round(search_s * rate_hz))))
     rest = rest_mask(gyro[:n], accel[:n], rate_hz)
     d = np.diff(np.concatenate([[0], rest.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    m = max(2, int(math.ceil(min_s * rate_hz)) + 1)  # t[b - 1] − t[a] ≥ min_s at a regular rate
     for a, b in zip(starts, ends, strict=True):
-        if t[b - 1] - t[a] >= min_s:
+        if t[b - 1] - t[a] < min_s:
+            continue
+        if not strict:
             return int(a), int(b)
+        part = steady_part(gyro, accel, int(a), int(b), m)
+        if part is not None and t[part[1] - 1] - t[part[0]] >= min_s * (1 - 1e-9):
+            return part
     return None
 
 
