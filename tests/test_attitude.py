@@ -135,7 +135,8 @@ def test_fuse_cli_contract(tmp_path, flight_session):
                               "--json").stdout)
     assert obj2["inclination_rmse_deg"] == pytest.approx(obj["inclination_rmse_deg"], rel=1e-3)
     human = run_here("fuse", flight_session, "--gain", "0.95")
-    assert "inclination RMSE" in human.stdout and "drifts" in human.stderr
+    assert "inclination RMSE" in human.stdout and "note: yaw comes from the gyro alone" in human.stdout \
+        and "drifts" not in human.stderr  # a note, not a warning (session 4, T17)
 
 
 def test_sweep_cli_contract(flight_session):
