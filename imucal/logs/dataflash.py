@@ -664,6 +664,13 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
             t, a2, g2, None)
 
     topics = recs.names
+    if not any(s.accel and s.gyro and s.samples for s in sources) and not (lost or damage):
+        declared = [n for n in SOURCE_TYPES if n in recs.r.name_to_id]
+        if recs.cut and declared:  # not a logging configuration to change (session 4, T12)
+            raise ImucalError(
+                f"{name}: the file is cut short at byte {int(recs.buf.size)}, before its first "
+                f"{declared[0]} record (its FMT records declare {', '.join(declared[:6])}): no "
+                "IMU data to read; copy the whole log from the vehicle again")
     src = choose(sources, sel, name, topics, lost, damage)
     if (w := lost_warning(lost, src, sel)) is not None:
         warns.append(w)

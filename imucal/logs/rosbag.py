@@ -146,7 +146,7 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                 streams[id(src)] = (t, d, base)
     except (AnyReaderError, OSError, ValueError, KeyError) as exc:
         raise ImucalError(f"{name}: not a readable ROS bag ({type(exc).__name__}: {exc})"
-                          ) from None
+                          f"{_bag_fix(bag, str(exc))}") from None
     except Exception as exc:  # noqa: BLE001 - rosbags' storage errors have no common base
         raise ImucalError(f"{name}: the bag cannot be read ({type(exc).__name__}: {exc})"
                           ) from None
@@ -169,3 +169,29 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                   attitude_q=att_q, attitude_topic=src.topic + ".orientation" if att_q is not None
                   else "", metadata=meta, notes=notes, warnings=warns, topics=topics,
                   t_base_ns=base)
+
+
+SQLITE_DAMAGE = ("database disk image is malformed", "file is not a database",
+                 "database or disk is full", "unable to open database")
+"""SQLite's words for a damaged .db3 (a ROS 2 bag's storage)."""
+
+
+def _bag_fix(path: Path, message: str) -> str:
+    """The fix to name for a bag the reader refused: a damaged ROS 2 SQLite file is recovered
+    by SQLite itself (its readable rows copied into a new file, which then takes its place), a
+    ROS 1 bag cut short by ``rosbag reindex``; else an undamaged copy (session 4, T16)."""
+    if any(w in message for w in SQLITE_DAMAGE):
+        dbs = sorted(path.glob("*.db3")) if path.is_dir() else [path]
+        db = dbs[0].name if dbs else "BAG.db3"
+        stem = db[:-4] if db.endswith(".db3") else db
+        # SQLite's .dump copies the rows it can read and ends "ROLLBACK; -- due to errors"
+        # on damage, which the sed commits instead (a bag cut to half: 2964 of 5999
+        # messages back; 8 KiB zeroed: 5975); .recover fails on these in SQLite 3.40
+        return (f"; its SQLite file is damaged: copy out the rows it can read with `sqlite3 "
+                f"{db} .dump | sed 's/^ROLLBACK; -- due to errors/COMMIT;/' | sqlite3 "
+                f"{stem}.recovered.db3`, then put {stem}.recovered.db3 in place of {db} (keep "
+                "the damaged one elsewhere) and read the bag again")
+    if path.suffix == ".bag":
+        return "; if the bag was cut short, `rosbag reindex` it (ROS 1), or use an undamaged copy"
+    return "; use an undamaged copy of the bag"
+

@@ -559,6 +559,16 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
                    gaps, ("sensor_accel_fifo", "sensor_gyro_fifo"), dev), t, a, g, temp)
 
     if not any(s.accel and s.gyro and s.samples for s in sources) and not (lost or damage):
+        if cut_short(path):  # not a logging configuration to change (session 4, T12)
+            subs = sorted({topic for topic, _ in _scan(path).subs.values() if topic in FAMILY})
+            defined = [x for x in FAMILY if x in ulog.message_formats]
+            if subs or defined:
+                why = f"it subscribes to {', '.join(subs)}" if subs else \
+                    f"it defines the format of {', '.join(defined)}"
+                raise ImucalError(
+                    f"{name}: the file is cut short at byte {path.stat().st_size}, before the "
+                    f"first {(subs or defined)[0]} sample ({why}): no IMU data to read; copy the "
+                    "whole log from the vehicle again")
         topics = _logged_topics(path) or topics  # for the error: what the log does hold
     src = choose(sources, sel, name, topics, lost, damage)
     if (w := lost_warning(lost, src, sel)) is not None:

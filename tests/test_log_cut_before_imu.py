@@ -1,0 +1,79 @@
+"""A flight log cut short before its first IMU sample says so (session 4, T12: it said "log the
+IMU topics and record again", advice for a logger configured without them), and a ROS 2 bag
+with a damaged SQLite file names the fix that gets its readable rows back (T16)."""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+import subprocess
+
+import pytest
+from conftest import ROOT, run_here
+
+FLIGHT = ROOT.parent / "shared" / "data" / "flight_logs"
+needs_data = pytest.mark.skipif(not FLIGHT.is_dir(), reason="shared flight logs not present")
+
+
+@needs_data
+@pytest.mark.parametrize(("name", "size", "first"), [
+    ("sample_log_small.ulg", 18_432, "sensor_combined"),
+    ("sample_log_small.ulg", 40_000, "sensor_combined"),
+    ("test.BIN", 1310, "IMU"),
+])
+def test_a_log_cut_before_its_first_imu_sample(tmp_path, name, size, first):
+    cut = tmp_path / f"cut{size}{(FLIGHT / name).suffix}"
+    cut.write_bytes((FLIGHT / name).read_bytes()[:size])
+    proc = run_here("info", cut, check=False)
+    assert proc.returncode == 2, proc
+    assert f"{cut.name}: the file is cut short at byte {size}, before " in proc.stderr
+    assert f"first {first} " in proc.stderr and "no IMU data to read" in proc.stderr
+    assert "record again" not in proc.stderr, proc.stderr
+
+
+@needs_data
+def test_whole_logs_still_read():
+    for name in ("test.BIN", "sample_log_small.ulg"):
+        assert run_here("info", FLIGHT / name).returncode == 0
+
+
+def test_a_damaged_ros2_bag_names_the_fix(tmp_path):
+    """A bag written with rosbags from the shipped flight, its .db3 cut to half: refused in one
+    line naming SQLite's own recovery, which gives the readable half back."""
+    pytest.importorskip("rosbags")
+    if shutil.which("sqlite3") is None:
+        pytest.skip("the sqlite3 command is not installed")
+    import numpy as np
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    imu_t = store.types["sensor_msgs/msg/Imu"]
+    header_t, time_t = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    q_t, v_t = store.types["geometry_msgs/msg/Quaternion"], store.types["geometry_msgs/msg/Vector3"]
+    bag = tmp_path / "bag"
+    cov = np.zeros(9)
+    with Writer(bag, version=8) as w:
+        con = w.add_connection("/imu", imu_t.__msgtype__, typestore=store)
+        for k in range(3000):
+            ns = 1_000_000_000 + k * 5_000_000
+            msg = imu_t(header_t(time_t(ns // 10**9, ns % 10**9), "imu"), q_t(0, 0, 0, 1), cov,
+                        v_t(0.01, 0.0, 0.0), cov, v_t(0.0, 0.0, 9.81), cov)
+            w.write(con, ns, store.serialize_cdr(msg, imu_t.__msgtype__))
+    db = next(bag.glob("*.db3"))
+    db.write_bytes(db.read_bytes()[:db.stat().st_size // 2])
+    proc = run_here("info", bag, check=False)
+    assert proc.returncode == 2 and "database disk image is malformed" in proc.stderr, proc.stderr
+    assert f"`sqlite3 {db.name} .dump | sed" in proc.stderr, proc.stderr
+    # the fix, as named, gives a readable bag back
+    fixed = tmp_path / "fixed"
+    fixed.mkdir()
+    shutil.copy(bag / "metadata.yaml", fixed)
+    named = proc.stderr.split("`")[1].replace(f"{db.stem}.recovered.db3",
+                                              str(fixed / db.name))
+    subprocess.run(named, shell=True, cwd=bag, capture_output=True, check=False)  # as the user
+    con = sqlite3.connect(fixed / db.name)
+    n = con.execute("select count(*) from messages").fetchone()[0]
+    con.close()
+    assert 500 < n < 3000, n
+    assert run_here("info", fixed, check=False).returncode == 0
