@@ -449,3 +449,38 @@ def test_a_damaged_chunk_header_is_recovered_by_the_index_also_in_the_first_chun
     assert s.samples == 3 * 16384 and np.array_equal(s.raw, raw)
     assert (f"1 damaged chunk, {k:,} of its {k:,} records recovered (the chunk at byte {start}: "
             "damaged chunk header; read by the summary's chunk index)") in str(caught[0].message)
+
+
+@pytest.mark.parametrize("planned", [True, False], ids=["planned", "general"])
+def test_a_damaged_lz4_block_checksum_keeps_every_record_and_info_and_repair_name_it(
+        three_lz4_chunks, tmp_path, monkeypatch, planned):
+    """A flipped bit in an LZ4 block's own checksum (its data sound, the chunk's CRC passing):
+    the general path, which decodes with the LZ4 library, lost that block's ~1,075 records;
+    the planned path read it without a word while other readers refuse the chunk. Now every
+    record is kept either way, and `info` and `repair` (read_session(check_blocks=True)) name
+    the damage; the repaired copy is one the mcap library reads."""
+    from imucal.session import reader as rd
+    from imucal.session import records as mr
+
+    monkeypatch.setattr(rd, "_PLANNED", planned)
+    path, data, raw, chunks = three_lz4_chunks
+    start, length, k = chunks[1]
+    frame_at = data.index(mr.LZ4_MAGIC, start)
+    _a, end = _lz4_blocks(data[frame_at : start + length])[6]
+    b = bytearray(data)
+    b[frame_at + end - 2] ^= 0x08  # in block 6's checksum
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    assert not _mcap_reads_every_message(bad)
+    s = _read_quietly(bad)
+    assert s.samples == 3 * 16384 and np.array_equal(s.raw, raw)
+    with pytest.warns(ImucalWarning) as caught:
+        s = read_session(bad, check_blocks=True)
+    assert s.samples == 3 * 16384 and np.array_equal(s.raw, raw)
+    assert (f"1 damaged chunk, {k:,} of its {k:,} records recovered (the chunk at byte {start}: "
+            "an LZ4 block's own checksum is damaged") in str(caught[0].message)
+    proc = run_here("info", bad)
+    assert "an LZ4 block's own checksum is damaged" in proc.stderr, proc.stderr
+    fixed = tmp_path / "fixed.mcap"
+    assert "repaired" in run_here("repair", bad, "-o", fixed).stdout
+    assert _mcap_reads_every_message(fixed)

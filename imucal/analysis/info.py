@@ -43,7 +43,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
     elif path.suffix.lower() == ".mcap" or is_session_file(path):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            session = read_session(path)
+            session = read_session(path, check_blocks=True)  # also what other readers check
         if session.samples == 0:
             info = _session_info(path, session)
             # the same keys as a session with samples (docs/conventions.md §3), all empty

@@ -39,7 +39,7 @@ def repair_cmd(
     refuse_what_repair_does_not_take(broken)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        session = read_session(broken)
+        session = read_session(broken, check_blocks=True)  # a damaged checksum is fixed too
     if session.truncated and session.samples == 0:
         from imucal.io.load import no_samples_reason
 

@@ -191,9 +191,13 @@ class _Reader:
     worker threads, check each one's CRC, and copy the records of every undamaged chunk, in file
     order, into the output. A damaged chunk is skipped and named; never read as data."""
 
-    def __init__(self, buf: mr.PreadFile, path: Path):
+    def __init__(self, buf: mr.PreadFile, path: Path, check_blocks: bool = False):
         self.buf = buf
         self.path = path
+        self.check_blocks = check_blocks
+        """Also check every LZ4 block's own checksum (the fast path decodes the blocks without
+        it, the chunk's CRC being the check; other LZ4 readers refuse a chunk whose block
+        checksum fails): ``info`` and ``repair``, which say whether a file is sound."""
         self.schemas: dict[int, mr.SchemaRecord] = {}
         self.channels: dict[int, mr.ChannelRecord] = {}
         self.metadata: dict[str, dict[str, str]] = {}
@@ -512,14 +516,33 @@ class _Reader:
                   else memoryview(self.buf.read(body, length)))
         ch = mr.parse_chunk(record)  # no copy of the data
         size = ch.uncompressed_size
+        checksum_only = ""  # what the LZ4 library refuses while the chunk passes its CRC (a
+        # block's own checksum, the framing): that is the damaged part, every record is sound
         try:
             try:
                 if out is not None and size <= len(out):
                     data = mr.decompress_into(ch.data, ch.compression, size, out)
+                    if self.check_blocks and ch.compression == "lz4":
+                        checksum_only = _blocks_check_out(ch.data)
                 else:
                     data = mr.decompress(ch.data, ch.compression, size)
             except mr.LZ4HeaderDamaged as exc:  # the blocks may all be sound
                 raise _Corrupt(str(exc)) from None
+            except RuntimeError as exc:
+                if "Checksum_invalid" not in str(exc) or ch.compression != "lz4":
+                    raise _Corrupt(f"chunk fails its CRC check (it does not decompress: {exc})"
+                                   ) from None
+                # the LZ4 library checked the blocks: decoded without their checksums, the
+                # chunk's CRC says whether only a checksum is damaged
+                try:
+                    data = mr.decompress_into(ch.data, "lz4", size, np.empty(size, np.uint8))
+                except ValueError:
+                    data = b""
+                if len(data) == size and _CHECK_CRC and ch.crc and mr.crc32(data) == ch.crc:
+                    checksum_only = "an LZ4 block's own checksum is damaged"
+                else:
+                    raise _Corrupt("chunk fails its CRC check (an LZ4 block fails its "
+                                   "checksum)") from None
             except ValueError as exc:  # data that do not decode cannot have the CRC either
                 if ch.compression not in _COMPRESSIONS:
                     raise _Corrupt(str(exc)) from None
@@ -549,6 +572,11 @@ class _Reader:
                 "it fails its CRC check"
             return data, (lost, words, k, total)
         self.compressions.add(ch.compression)
+        if checksum_only:
+            items = parse_chunk_records(data, specs or {}) or []
+            n = sum(1 if cid is None else len(v) for cid, v in items)
+            return data, (0, f"{checksum_only} (the chunk passes its CRC, so every record is "
+                             "as written)", n, n)
         return data, None
 
     def headless_chunk(self, pos: int, length: int) -> list[ChunkItem]:
@@ -1123,19 +1151,37 @@ def _open_file(path: Path) -> tuple[mr.PreadFile, bool]:
     return mr.PreadFile(path), head != mr.MAGIC
 
 
-def read_session(path: str | Path, *, warn: bool = True, verify: bool = True) -> Session:
+def _blocks_check_out(frame) -> str:
+    """What the LZ4 library refuses in a frame whose data passed the chunk's CRC ("" when it
+    decodes it, every block passing its own checksum): the damage is in a checksum or the
+    framing only."""
+    import lz4.frame
+
+    try:
+        lz4.frame.decompress(frame)
+    except RuntimeError as exc:
+        if "Checksum_invalid" in str(exc):
+            return "an LZ4 block's own checksum is damaged"
+        return f"its LZ4 framing is damaged (the LZ4 library refuses it: {exc})"
+    return ""
+
+
+def read_session(path: str | Path, *, warn: bool = True, verify: bool = True,
+                 check_blocks: bool = False) -> Session:
     """Load a session file. Raises ImucalError for files that are not imucal sessions.
 
     Every chunk's CRC is checked; a damaged chunk (or record) is skipped, never returned as
     data, and the rest of the file is read. A truncated file is loaded up to its last complete
     chunk. Either way the session is marked ``truncated`` with the reason, and a warning
     (``ImucalWarning``) is issued when ``warn``. ``verify`` is kept for callers of the old
-    signature: checking is always on."""
+    signature: checking is always on. ``check_blocks`` also checks each LZ4 block's own
+    checksum, which the chunk's CRC makes redundant for imucal's reading but other readers
+    need (``info`` and ``repair``; about a quarter of the load's time more)."""
     del verify
     path = Path(path)
     src, bad_magic = _open_file(path)
     try:
-        reader = _Reader(src, path)
+        reader = _Reader(src, path, check_blocks)
         if bad_magic:  # damage at the very start; the file ends as an MCAP file does
             reader.damaged.append((0, len(mr.MAGIC), "damaged magic bytes (the file's "
                                    "first 8 bytes are not MCAP's)"))
