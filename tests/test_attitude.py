@@ -494,8 +494,8 @@ def test_preflight_bias_holds_at_take_off_and_its_sigma_covers_it(tmp_path):
     """Session 4 T4: on a board warming ≈ 1.9 °C over 120 s on the ground (motors idling), the
     pre-flight bias is the one at the end of the recording (take-off: truth = the actual gyro
     error over the last 5 s) and its 1σ covers it (|error| ≤ 3σ on every axis of 3 seeds; the
-    old loop reading was 5–20σ off), not by an absurd σ (≤ 2 mrad/s); the temperature change is
-    warned and stated."""
+    old loop reading was 5–20σ off), not by an absurd σ (≤ 0.5 mrad/s; the bias moved 1–5 mrad/s
+    over the recording); the temperature change is warned and stated."""
     from imucal.analysis.preflight import preflight_calibration
 
     for seed in (1, 2, 3):
@@ -507,7 +507,7 @@ def test_preflight_bias_holds_at_take_off_and_its_sigma_covers_it(tmp_path):
         end = _gyro_error_truth(d)[-n5:].mean(axis=0)
         z = (r.residual_bias - end) / r.sigma
         assert np.abs(z).max() <= 3.0, (seed, z, r.sigma)
-        assert r.sigma.max() < 2e-3, (seed, r.sigma)
+        assert r.sigma.max() < 0.5e-3, (seed, r.sigma)
         assert r.temperature_change_c == pytest.approx(1.9, abs=0.3)
         assert any("temperature changed by +1.9 °C" in w for w in r.warnings), r.warnings
 

@@ -59,7 +59,7 @@ class PreflightResult:
     temperature_change_c: float | None = None
     """End minus start (5 s means), °C."""
     sigma_parts: dict[str, np.ndarray] = field(default_factory=dict)
-    """What σ holds (rad/s, per axis): noise, wander, temperature_slope, loop_vs_mean."""
+    """What σ holds (rad/s, per axis): noise, wander, temperature_slope."""
 
     def calibration(self) -> Calibration:
         b = self.base
@@ -80,10 +80,10 @@ class PreflightResult:
             "holds_at": "the end of the recording (take-off)", "t_s": self.seconds,
             "temperature_c": self.temperature_c,
             "temperature_change_c": self.temperature_change_c,
-            "horizontal_axes": "the loop's integral correction at the end, moved to the end's "
-                               "temperature along the fitted temperature slope",
-            "vertical_axis": "mean of the gyro along the vertical, moved to the end's "
-                             "temperature along the fitted temperature slope",
+            "horizontal_axes": "the loop's integral correction at the end, less the loop's "
+                               "own error there on the fitted gyro model",
+            "vertical_axis": "mean of the gyro along the vertical, moved to the end along "
+                             "the fitted temperature slope",
             "sigma_parts": {k: v.tolist() for k, v in self.sigma_parts.items()},
             "drift_over_time": {"t_s": self.t.tolist(), "drift": self.drift.tolist(),
                                 "axes": "horizontal only (the loop does not see the vertical)"},
@@ -188,8 +188,8 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
     drift = sensor_drift(q, d)
     up = quat.rotate_inverse(q[-1], np.array([0.0, 0.0, 1.0]))
     wb = _wander(g, t, data.temp, data.rate_hz)
-    # how the loop's end reading weighs the bias over time: its lag behind the end (a ramp's
-    # response) and the temperature it holds for (the temperature's response)
+    # for σ, how the loop's end reading weighs the bias over time: its lag behind the end (a
+    # ramp's response) and the temperature it holds for (the temperature's response)
     span = float(t[-1] - t[0])
     temp_s = wb.temp_smooth
     x = np.zeros((len(t), 2))
@@ -201,32 +201,38 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
     dtemp_h = float(r[0])  # the loop's temperature minus the end's, °C
     dtemp_v = 0.0 if temp_s is None else float(temp_s.mean() - temp_s[-1])
     lag_v = 0.5 * span
-    # horizontal: the loop's reading at the end, moved along the temperature slope to the
-    # end's temperature; its noise the spread over the last T_max
+    # the estimate as the method reads it: the loop's horizontal reading at the end (its noise
+    # the spread over the last T_max) and the mean gyro along up (its σ with a 0.1 s
+    # correlation time)
     tail = t >= t[-1] - min(settings.max_time_constant_s, 0.5 * data.duration_s)
-    c_h = wb.slope - up * float(up @ wb.slope)
-    horiz = drift[-1] - up * float(up @ drift[-1]) - c_h * dtemp_h
     h_sigma = drift[tail].std(axis=0)
-    # vertical: the mean gyro along up (its σ with a 0.1 s correlation time), moved likewise
     along = g @ up
     n_eff = max(1.0, len(g) / max(1.0, 0.1 * data.rate_hz))
-    v_mean = float(along.mean()) - float(up @ wb.slope) * dtemp_v
     v_sigma = float(along.std() / math.sqrt(n_eff))
+    read = drift[-1] - up * float(up @ drift[-1]) + up * float(along.mean())
+    # ... moved to the end: the same method run without noise on the fitted model of the gyro
+    # (its mean, plus the temperature slope times the temperature's change) misses the model's
+    # value at the end by what the method itself lags and mixes in (the loop's memory of a
+    # warming bias, its attitude turning with the vertical drift, its final tilt); that error
+    # is taken out (session 4 T4: the loop's reading was 0.2-1.5 mrad/s off otherwise)
+    model = np.broadcast_to(g.mean(axis=0), g.shape)
+    if temp_s is not None:
+        model = model + (temp_s - temp_s.mean())[:, None] * wb.slope
+    accel_mean = np.broadcast_to(a.mean(axis=0), a.shape)
+    qm, dm = preflight_loop(model, accel_mean, t, initial_attitude(a, data.rate_hz), settings)
+    up_m = quat.rotate_inverse(qm[-1], np.array([0.0, 0.0, 1.0]))
+    dr_m = sensor_drift(qm[-1:], dm[-1:])[0]
+    own = dr_m + up_m * float(up_m @ model.mean(axis=0)) - model[-1]
+    residual = read - own
     notes = []
     earth = "not removed (give --latitude)"
     if latitude_deg is not None:
         omega = grav.earth_rate_enu(latitude_deg)
-        v_mean -= float(omega[2])
+        residual = residual - up * float(omega[2])
         h = float(math.hypot(omega[0], omega[1]))
         earth = "vertical part removed; horizontal part not (no heading in 6 axes)"
         notes.append(f"the horizontal Earth rate Ω·cos B = {math.degrees(h):.4f} deg/s is in the "
                      "horizontal axes' estimate (its direction needs the heading)")
-    residual = horiz + up * v_mean
-    # the same horizontal bias by the mean gyro moved to the end's temperature: where the
-    # loop's reading differs (its attitude integration rectifies rotor vibration, a random
-    # walk it weighs differently), σ holds the difference
-    direct = g.mean(axis=0) - wb.slope * dtemp_v
-    gap_h = (horiz - (direct - up * float(up @ direct))) ** 2
     # 1σ (README, calibrate --method preflight): the noise of each reading, the bias' wander
     # between what the reading averages and the end (a random walk of rate q² over the lag:
     # q²·lag·2/3, the mean over a span D: q²·D/3), the temperature slope's own error over the
@@ -235,7 +241,7 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
     noise2 = h_sigma ** 2 * (1 - u2) + (v_sigma * up) ** 2
     wander2 = wb.q2 * 2.0 / 3.0 * (lag_h * (1 - u2) + lag_v * u2)
     temp2 = wb.slope_sigma ** 2 * (dtemp_h ** 2 * (1 - u2) + dtemp_v ** 2 * u2)
-    sigma = np.sqrt(noise2 + wander2 + temp2 + gap_h + math.radians(0.005) ** 2)
+    sigma = np.sqrt(noise2 + wander2 + temp2 + math.radians(0.005) ** 2)
     m = np.eye(3) if base is None else base.gyro_matrix
     b0 = np.zeros(3) if base is None else base.gyro_bias
     warnings = []
@@ -266,7 +272,7 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
                 "dependence (imucal tempcal) and give that file with --calibration")
     k = max(1, int(math.ceil(len(t) / 200)))
     parts = {"noise": np.sqrt(noise2), "wander": np.sqrt(wander2),
-             "temperature_slope": np.sqrt(temp2), "loop_vs_mean": np.sqrt(gap_h)}
+             "temperature_slope": np.sqrt(temp2)}
     return PreflightResult(residual, sigma, b0 + np.linalg.solve(m, residual), up,
                            data.duration_s, frac, t[::k], drift[::k], earth, base, notes,
                            warnings, temp_end, temp_change, parts)

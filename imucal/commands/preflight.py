@@ -41,8 +41,8 @@ def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
         f"{ax} {deg(v):+.4f} ± {deg(s):.4f}" for ax, v, s in zip(
             "xyz", res.residual_bias, res.sigma, strict=True)))
     console.print(f"  horizontal axes from the loop's integral correction, the vertical "
-                  f"(up = {np.round(res.up, 3).tolist()}) from the mean, both moved to the end's "
-                  f"temperature along the fitted slope; Earth rate "
+                  f"(up = {np.round(res.up, 3).tolist()}) from the mean, both taken to the end "
+                  f"along the fitted temperature slope; Earth rate "
                   f"{res.earth_rate}")
     console.print(f"  new gyro bias: {np.round(deg(res.bias), 4).tolist()} deg/s")
     if output is not None:
