@@ -79,11 +79,13 @@ def drift(data: ImuData | str | Path, settings: DriftSettings | None = None,
     return run(_data(data), replace(settings or DEFAULT_DRIFT, **options))
 
 
-def fuse(data: ImuData | str | Path, method: str | FuseSettings = "complementary",
-         **options: Any) -> FuseResult:
+def fuse(data: ImuData | str | Path, method: str | FuseSettings = "complementary", *,
+         bias_rows: Any = None, **options: Any) -> FuseResult:
     """Attitude at every sample: ``method`` is a method name (gyro, accel, complementary,
     compensation, quaternion, vqf, vqf-offline, smoother) with ``options`` the fields of its
-    settings (``gain``, ``time_constant_s``, ``tau_s`` …), or a settings object itself."""
+    settings (``gain``, ``time_constant_s``, ``tau_s`` …), or a settings object itself.
+    ``bias_rows`` (sample indices, ascending): keep the bias estimate and its σ at those rows
+    only (``result.bias_rows``; memory: imucal.analysis.fuse.fuse)."""
     from imucal.analysis.fuse import fuse as run
     from imucal.analysis.fuse_settings import fuse_settings
 
@@ -97,7 +99,7 @@ def fuse(data: ImuData | str | Path, method: str | FuseSettings = "complementary
                               f"options: {', '.join(f.name for f in fields(settings)) or 'none'}")
     else:
         settings = replace(method, **options) if options else method
-    return run(_data(data), settings)
+    return run(_data(data), settings, bias_rows)
 
 
 def tempcal(data: ImuData | str | Path, settings: TempcalSettings | None = None, *,

@@ -230,3 +230,206 @@ def test_compensation_in_place_equals_whole_arrays(n):
     want = kernels.world_correct(np.ascontiguousarray(corr), q_g)
     assert np.array_equal(compensation(g, a, t, 1000.0, 3, 2.0, bias=b), want)
     assert np.array_equal(compensation(g - b, a, t, 1000.0, 3, 2.0), want)
+
+
+def _motion(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.0009, 0.0011, n))
+    g = rng.normal(0, 0.3, (n, 3))
+    a = np.array([0.5, -0.3, 9.8]) + rng.normal(0, 0.5, (n, 3))
+    return t, g, a, np.array([0.011, -0.019, 0.031])
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 65536, 65537, 131_073])
+def test_strapdown_with_bias_in_blocks_equals_the_difference(n):
+    """strapdown(g, t, q0, bias=b) (g − b a block at a time, each block from the last
+    attitude of the one before) is strapdown(g − b, …) to the bit; b constant or N×3."""
+    from imucal.algo.attitude.gyro_integration import strapdown
+
+    t, g, _, b = _motion(n, n)
+    q0 = np.array([0.9, 0.1, -0.2, 0.3])
+    assert np.array_equal(strapdown(g, t, q0, bias=b), strapdown(g - b, t, q0))
+    bn = b + np.random.default_rng(1).normal(0, 0.01, (n, 3))
+    assert np.array_equal(strapdown(g, t, q0, bias=bn), strapdown(g - bn, t, q0))
+
+
+@pytest.mark.parametrize("n", [1, 2, 65536, 65537, 131_073])
+def test_euler_kinematics_in_blocks_equals_whole_arrays(n):
+    """euler_kinematics a block at a time (g − b, angles and quaternions of a block) equals
+    the N×3 angles of the whole gyro − b turned into quaternions, as it was."""
+    from imucal.algo.attitude import gyro_integration as gi
+
+    t, g, _, b = _motion(n, n)
+    q0 = quat.normalize(np.array([0.9, 0.1, -0.2, 0.3]))
+    r0, p0, y0 = quat.to_euler(q0)
+    angles = np.empty((n, 3))
+    gi._euler(np.ascontiguousarray(g - b), t, float(r0), float(p0), float(y0), angles)
+    want = quat.from_euler(angles[:, 0], angles[:, 1], angles[:, 2])
+    assert np.array_equal(gi.euler_kinematics(g, t, q0, bias=b), want)
+    assert np.array_equal(gi.euler_kinematics(g - b, t, q0), want)
+
+
+@pytest.mark.parametrize("n", [2, 65537, 200_001])
+def test_compensation_euler_in_blocks_equals_whole_arrays(n):
+    """compensation_euler (each angle's wrapped difference unwrapped and filtered a block at a
+    time, into the gyro channel's angles) equals compensate() on the whole angles, as it was."""
+    from imucal.algo.attitude.compensation import compensate, compensation_euler
+    from imucal.algo.attitude.gyro_integration import strapdown
+    from imucal.algo.attitude.tilt import initial_attitude, tilt_angles
+
+    t, g, a, b = _motion(n, n)
+    g[:, 0] += 3.0  # roll turns through ±180° (the unwrap across blocks matters)
+    q_g = strapdown(g - b, t, initial_attitude(a, 1000.0))
+    roll_g, pitch_g, yaw_g = quat.to_euler(q_g)
+    roll_a, pitch_a = tilt_angles(a)
+    dt = float(np.median(np.diff(t)))
+    want = quat.from_euler(compensate(roll_g, roll_a, dt, 3, 2.0),
+                           compensate(pitch_g, pitch_a, dt, 3, 2.0), yaw_g)
+    assert np.array_equal(compensation_euler(g, a, t, 1000.0, 3, 2.0, bias=b), want)
+    assert np.array_equal(compensation_euler(g - b, a, t, 1000.0, 3, 2.0), want)
+
+
+@pytest.mark.parametrize("sizes", [[1], [5], [1, 1, 3], [65536, 65537], [3, 0, 70_000, 1]])
+def test_unwrap_in_blocks_equals_np_unwrap(sizes):
+    rng = np.random.default_rng(len(sizes))
+    p = np.cumsum(rng.normal(0, 2.5, sum(sizes)))
+    p = np.angle(np.exp(1j * p))
+    p[::7] = np.pi  # the boundary case np.unwrap decides by the sign of the difference
+    u = quat.Unwrap()
+    got, a = [], 0
+    for k in sizes:
+        got.append(u.next(p[a:a + k]))
+        a += k
+    assert np.array_equal(np.concatenate(got), np.unwrap(p))
+
+
+@pytest.mark.parametrize("n", [3, 65537, 140_000])
+def test_vqf_in_blocks_equals_one_batch(n):
+    """VQF.updateBatch block after block (its state persists) is the one whole-recording call,
+    attitude and bias, to the bit; gyro − bias formed a block at a time."""
+    from imucal.algo.attitude.vqf_wrapper import vqf_run, vqf_run_reference
+
+    t, g, a, b = _motion(n, n)
+    t = np.arange(n) / 1000.0
+    g[n // 2:] *= 0.001  # still for the second half: VQF's rest detection has something to do
+    a[n // 2:] = [0.5, -0.3, 9.8]
+    for got, want in zip(vqf_run(g, a, t, bias=b), vqf_run_reference(g, a, t, bias=b),
+                         strict=True):
+        assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("scenario,block", [("flight", 997), ("flight", 1 << 16),
+                                            ("warm-up", 4096)])
+def test_quaternion_filter_in_blocks_equals_one_run(sim_dir, scenario, block):
+    """filter_blocks (the kernel a block at a time, its state carried) gives every output of
+    run_quaternion_filter to the bit: from an alignment and from the prior, estimating the
+    bias (with the temperature's term: the warm-up) or given it; and fuse's quaternion method
+    with bias_rows keeps the same attitude and the rows of the same bias and σ."""
+    from conftest import make_session
+
+    from imucal.algo.attitude.quaternion_filter import (
+        QuaternionFilterSettings,
+        filter_blocks,
+        run_quaternion_filter,
+    )
+    from imucal.algo.attitude.tilt import initial_attitude
+    from imucal.analysis.fuse import fuse
+    from imucal.analysis.fuse_settings import fuse_settings
+    from imucal.io.load import load_imu
+
+    d = load_imu(make_session(sim_dir, f"blocks_{scenario}", scenario=scenario, seed=3,
+                              duration_s=40.0, rate_hz=1000.0))
+    g, a, t = d.gyro, d.accel, d.t
+    q0 = initial_attitude(a, d.rate_hz)
+    qs = QuaternionFilterSettings()
+    fixed = np.full((d.n, 3), 0.002) + np.linspace(0, 0.001, d.n)[:, None]
+    for kw in ({"b0": g[:500].mean(axis=0), "b0_sigma": np.full(3, 1e-3), "temp": d.temp},
+               {"temp": d.temp}, {"bias": fixed}):
+        want = run_quaternion_filter(g, a, t, q0, qs, **kw)
+        got = {f: np.empty_like(getattr(want, f)) for f in
+               ("q", "bias", "bias_sigma", "rest", "turning")}
+        for a0, z, r in filter_blocks(g, a, t, q0, qs, block=block, **kw):
+            for f, arr in got.items():
+                arr[a0:z] = getattr(r, f)
+        for f, arr in got.items():
+            assert np.array_equal(arr, getattr(want, f)), (kw.keys(), f)
+    rows = np.unique(np.append(np.arange(0, d.n, 333), d.n - 1))
+    whole = fuse(d, fuse_settings("quaternion"))
+    part = fuse(d, fuse_settings("quaternion"), bias_rows=rows)
+    assert np.array_equal(part.q, whole.q) and np.array_equal(part.bias_rows, rows)
+    assert np.array_equal(part.bias, whole.bias[rows])
+    assert np.array_equal(part.bias_sigma, whole.bias_sigma[rows])
+
+
+def _two_passes_whole(gyro, accel, t, rate_hz, s, temp):
+    """smoother._two_passes as it was: both passes on whole arrays (run_quaternion_filter),
+    the backward one's inputs reversed into copies, the combination on whole arrays."""
+    from imucal.algo.attitude.offline_bias import still_start
+    from imucal.algo.attitude.quaternion_filter import run_quaternion_filter, turn_mask
+    from imucal.algo.attitude.smoother import _reverse
+    from imucal.algo.attitude.tilt import initial_attitude
+
+    b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
+    fwd = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
+                                s0, temp=temp)
+    gr, tr = _reverse(gyro, t)
+    ar = accel[::-1]
+    b1, s1 = still_start(gr, ar, rate_hz) or (None, None)
+    bwd = run_quaternion_filter(gr, ar, tr, initial_attitude(ar, rate_hz), s.bias, b1, s1,
+                                temp=None if temp is None else np.asarray(temp)[::-1])
+    turns = turn_mask(fwd.turning, t, s.bias) | turn_mask(bwd.turning, tr, s.bias)[::-1]
+    rest = fwd.rest | bwd.rest[::-1]
+    bb = -np.concatenate([bwd.bias[::-1][1:], bwd.bias[:1]])
+    sb = np.concatenate([bwd.bias_sigma[::-1][1:], bwd.bias_sigma[:1]])
+    wf, wb = 1.0 / fwd.bias_sigma ** 2, 1.0 / sb ** 2
+    bias = (wf * fwd.bias + wb * bb) / (wf + wb)
+    return bias, 1.0 / np.sqrt(wf + wb), turns, rest, b0
+
+
+@pytest.mark.parametrize("scenario,seconds", [("flight", 40.0), ("drone", 30.0),
+                                              ("warm-up", 20.0)])
+def test_smoother_passes_in_blocks_equal_whole_arrays(sim_dir, scenario, seconds,
+                                                      monkeypatch):
+    """The smoother's two passes and its forward–backward vertical, run a block at a time
+    (filter_blocks; the backward pass's inputs made a block at a time), equal the whole-array
+    passes to the bit; blocks of 997 samples put many edges in."""
+    from conftest import make_session
+
+    from imucal.algo.attitude import kernels, quaternion_filter, smoother
+    from imucal.io.load import load_imu
+
+    d = load_imu(make_session(sim_dir, f"passes_{scenario}", scenario=scenario, seed=5,
+                              duration_s=seconds, rate_hz=1000.0))
+    s = smoother.DEFAULT_SMOOTHER
+    want = _two_passes_whole(d.gyro, d.accel, d.t, d.rate_hz, s, d.temp)
+    for block in (997, quaternion_filter.BLOCK):
+        monkeypatch.setattr(quaternion_filter, "BLOCK", block)
+        monkeypatch.setattr(quaternion_filter.filter_blocks, "__defaults__",
+                            (*quaternion_filter.filter_blocks.__defaults__[:-1], block))
+        got = smoother._two_passes(d.gyro, d.accel, d.t, d.rate_hz, s, d.temp)
+        for x, y in zip(got[:4], want[:4], strict=True):
+            assert np.array_equal(x, y)
+        assert (got[4] is None) == (want[4] is None)
+        bias = want[0]
+        up = smoother.forward_backward_vertical(d.gyro, d.accel, d.t, d.rate_hz, bias, s.tau_s)
+        ref = kernels.up_in_sensor(smoother.forward_backward(d.gyro, d.accel, d.t, d.rate_hz,
+                                                             bias, s.tau_s))
+        assert np.array_equal(up, ref)
+
+
+@pytest.mark.parametrize("n,block", [(13, 4), (1000, 1000), (1001, 100), (70_000, 1 << 16)])
+def test_filtfilt_in_blocks_equals_whole_arrays(n, block):
+    """The smoother's two-way low-pass a block at a time (state carried forward, then
+    backward), into a new array or in place, equals the whole-array sosfilt pair."""
+    from scipy import signal
+
+    from imucal.algo.attitude.smoother import _filtfilt, _filtfilt_blocks
+
+    rng = np.random.default_rng(n)
+    x = np.cumsum(rng.normal(0, 1, (n, 3)), axis=0) + [0.0, 0.0, 9.8]
+    sos = signal.butter(2, 0.075, fs=100.0, output="sos")
+    want = _filtfilt(sos, x, 7)
+    got = _filtfilt_blocks(sos, x, 7, block=block)
+    assert np.array_equal(got, want) and got.flags.f_contiguous
+    y = x.copy()
+    assert np.array_equal(_filtfilt_blocks(sos, y, 7, out=y, block=block), want)

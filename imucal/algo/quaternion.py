@@ -107,6 +107,50 @@ def from_euler(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarr
     return out
 
 
+def unwrap_corrections(dd: np.ndarray) -> np.ndarray:
+    """``np.unwrap``'s corrections of the differences ``dd`` (period 2π), its operations one by
+    one: ``np.unwrap(p)[k] = p[k] + cumsum(corrections)[k − 1]``."""
+    period = 2 * np.pi
+    high = period / 2
+    ddmod = np.mod(dd + high, period) - high
+    np.copyto(ddmod, high, where=(ddmod == -high) & (dd > 0))
+    ph = ddmod - dd
+    np.copyto(ph, 0, where=abs(dd) < high)
+    return ph
+
+
+class Unwrap:
+    """``np.unwrap`` (period 2π) of a 1-D series fed a block at a time: ``next(block)``
+    returns the block unwrapped, the differences taken across the blocks' edges and the
+    corrections summed on in order (the additions of one cumsum), so the blocks joined are
+    ``np.unwrap`` of the series joined, to the bit (issue 19 item 5)."""
+
+    def __init__(self) -> None:
+        self.last: float | None = None
+        self.total: np.float64 | None = None
+
+    def next(self, p: np.ndarray) -> np.ndarray:
+        p = np.asarray(p, float)
+        if not len(p):
+            return p.copy()
+        up = p.copy()
+        if self.last is None:
+            ph = unwrap_corrections(np.diff(p))
+            if len(ph):
+                np.cumsum(ph, out=ph)
+                up[1:] = p[1:] + ph
+        else:
+            ph = unwrap_corrections(np.diff(np.concatenate([[self.last], p])))
+            if self.total is not None:
+                ph[0] += self.total
+            np.cumsum(ph, out=ph)
+            np.add(p, ph, out=up)
+        if len(ph):
+            self.total = ph[-1]
+        self.last = p[-1]
+        return up
+
+
 def _from_euler(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     cr, sr = np.cos(0.5 * np.asarray(roll)), np.sin(0.5 * np.asarray(roll))
     cp, sp = np.cos(0.5 * np.asarray(pitch)), np.sin(0.5 * np.asarray(pitch))

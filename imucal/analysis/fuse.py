@@ -29,6 +29,7 @@ from imucal.algo.attitude.offline_bias import (
 )
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
+    filter_blocks,
     run_quaternion_filter,
 )
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
@@ -63,12 +64,16 @@ class FuseResult:
     method: str
     q: np.ndarray
     bias: np.ndarray | None
-    """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one."""
+    """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one (the gyro
+    method's constant one: a read-only N×3 view of its 3 values)."""
     notes: list[str] = field(default_factory=list)
     bias_sigma: np.ndarray | None = None
     """1σ of the bias estimate (N×3), rad/s, when the method gives one."""
     warnings: list[str] = field(default_factory=list)
     """What makes the attitude doubtful (a bias estimate held at its limit …), worded."""
+    bias_rows: np.ndarray | None = None
+    """The samples ``bias`` and ``bias_sigma`` are given at (rows of theirs), when :func:`fuse`
+    was asked for those rows only; None: every sample."""
 
     def euler_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r, p, y = quat.to_euler(self.q)
@@ -89,7 +94,7 @@ class FuseResult:
         for a in range(0, n, quat.BLOCK):
             r, p, y = quat._to_euler(q[a:a + quat.BLOCK])
             dd = np.diff(y) if prev is None else np.diff(np.concatenate([[prev], y]))
-            ph = _unwrap_corrections(dd)
+            ph = quat.unwrap_corrections(dd)
             if prev is not None:
                 ph[0] += total  # the running sum goes on: the same additions as one cumsum
             total = np.cumsum(ph)[-1]
@@ -142,7 +147,11 @@ def _at_limit_warnings(method: str, bias: np.ndarray, limit_rad_s: float,
     1 %) for more than ``fraction`` of the samples or at the end: the true bias is larger than
     the method can follow, so its attitude drifts (an uncalibrated sensor: give
     --calibration)."""
-    at = np.abs(np.atleast_2d(bias)) >= 0.99 * limit_rad_s
+    bias = np.atleast_2d(bias)
+    at = np.empty(bias.shape, bool)  # a block at a time: no N×3 |bias| (issue 19 item 5)
+    for a in range(0, len(bias), quat.BLOCK):
+        np.greater_equal(np.abs(bias[a:a + quat.BLOCK]), 0.99 * limit_rad_s,
+                         out=at[a:a + quat.BLOCK])
     axes = [ax for j, ax in enumerate("xyz") if at[:, j].mean() > fraction or at[-1, j]]
     if not axes:
         return []
@@ -153,16 +162,6 @@ def _at_limit_warnings(method: str, bias: np.ndarray, limit_rad_s: float,
             "calibrate, then --calibration cal.json) or start the recording still"]
 
 
-def _unwrap_corrections(dd: np.ndarray) -> np.ndarray:
-    """``np.unwrap``'s corrections of the differences ``dd`` (period 2π), its operations one by
-    one: ``np.unwrap(p)[k] = p[k] + cumsum(corrections)[k − 1]``."""
-    period = 2 * np.pi
-    high = period / 2
-    ddmod = np.mod(dd + high, period) - high
-    np.copyto(ddmod, high, where=(ddmod == -high) & (dd > 0))
-    ph = ddmod - dd
-    np.copyto(ph, 0, where=abs(dd) < high)
-    return ph
 
 
 PLAIN_ROWS = 20_000
@@ -182,8 +181,10 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
     if isinstance(s, GyroFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
         q0 = initial_attitude(a, fs)
-        q = euler_kinematics(g - b, t, q0) if s.kinematics == "euler" else strapdown(g - b, t, q0)
-        return FuseResult("gyro", q, np.tile(b, (len(t), 1)), notes, warnings=warnings)
+        # g − b a block at a time, the constant bias a read-only view (issue 19 item 5)
+        q = euler_kinematics(g, t, q0, bias=b) if s.kinematics == "euler" else \
+            strapdown(g, t, q0, bias=b)
+        return FuseResult("gyro", q, np.broadcast_to(b, (len(t), 3)), notes, warnings=warnings)
     b = _bias0(data, s.initial_bias, notes, warnings)
     k = s.gain_at(fs)
     if s.time_constant_s is not None:
@@ -261,10 +262,15 @@ def euler_form_warning(data: ImuData, s: FuseSettings) -> str | None:
             "smoother, or compensation --form vector)")
 
 
-def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE) -> FuseResult:
+def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE,
+         bias_rows: np.ndarray | None = None) -> FuseResult:
     """Attitude at every sample by the method ``s`` is the settings of; a gap in the samples
-    longer than :func:`step_cap` is warned (:func:`gap_warning`)."""
-    result = _fuse(data, s, PLAIN_ROWS)
+    longer than :func:`step_cap` is warned (:func:`gap_warning`). ``bias_rows`` (sample
+    indices, ascending): the rows of the bias estimate and its σ to keep, for a caller that
+    shows them decimated (``fuse --json``): the quaternion filter, VQF and the smoother then
+    give those rows only (:attr:`FuseResult.bias_rows`), not two N×3 arrays (48 B per sample;
+    issue 19 item 5) — the same values; None: every sample."""
+    result = _fuse(data, s, PLAIN_ROWS, bias_rows)
     result.warnings.extend(input_warnings(data, s))
     return result
 
@@ -283,7 +289,8 @@ def input_warnings(data: ImuData, s: FuseSettings) -> list[str]:
     return out
 
 
-def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
+def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
+          bias_rows: np.ndarray | None = None) -> FuseResult:
     """:func:`fuse`, the simple methods as plain Python up to ``plain_rows`` samples."""
     if not isinstance(s, FUSE_TYPES):
         raise ImucalError(f"fuse settings must be one of {', '.join(t.__name__ for t in FUSE_TYPES)}"
@@ -299,10 +306,10 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
     warnings: list[str] = []
     if isinstance(s, CompensationFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
-        if s.form == "vector":  # gyro − b only for its strapdown (memory, issue 19 item 5)
+        if s.form == "vector":  # gyro − b a block at a time (memory, issue 19 item 5)
             q = compensation(g, a, t, fs, s.order, s.time_constant_s, bias=b)
         else:
-            q = compensation_euler(g - b, a, t, fs, s.order, s.time_constant_s)
+            q = compensation_euler(g, a, t, fs, s.order, s.time_constant_s, bias=b)
         return FuseResult("compensation", q, None, notes, warnings=warnings)
     if isinstance(s, QuaternionFuse):
         rest_sigma = np.zeros(3)
@@ -320,20 +327,32 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
             acc0 = start_in_motion(g_in, a, t, s.tau_s)
             notes.append(f"started in motion: the attitude starts from the accelerometer "
                          f"averaged over the first {s.tau_s:g} s in the gyro's frame")
-        r = run_quaternion_filter(g_in, a, t, initial_attitude(a, fs) if acc0 is None
-                                  else tilt_quaternion(acc0), qs, b0=b0, b0_sigma=b0_sigma,
-                                  temp=data.temp, acc0=acc0)
+        q0 = initial_attitude(a, fs) if acc0 is None else tilt_quaternion(acc0)
+        if bias_rows is None:
+            r = run_quaternion_filter(g_in, a, t, q0, qs, b0=b0, b0_sigma=b0_sigma,
+                                      temp=data.temp, acc0=acc0)
+            del g_in
+            return _with_rest_bias(FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
+                                              _calibration_check(data, b_first)),
+                                   data, b_rest, b_first is not None or bool(r.rest.any()),
+                                   rest_sigma)
+        q, bq, sigma, rested = _quaternion_rows(g_in, a, t, q0, qs, b0, b0_sigma, data.temp,
+                                                bias_rows, acc0)
         del g_in
-        return _with_rest_bias(FuseResult("quaternion", r.q, r.bias, notes, r.bias_sigma,
-                                          _calibration_check(data, b_first)),
-                               data, b_rest, b_first is not None or bool(r.rest.any()),
-                               rest_sigma)
+        return _with_rest_bias(FuseResult("quaternion", q, bq, notes, sigma,
+                                          _calibration_check(data, b_first),
+                                          bias_rows=bias_rows),
+                               data, b_rest, b_first is not None or rested, rest_sigma)
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
-        q, bq, rest = vqf_run(g - b, a, t, offline=s.offline)
+        q, bq, rest = vqf_run(g, a, t, offline=s.offline, bias=b)  # (no N×3 g − b)
         at_limit = _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
         warnings += at_limit
-        fused = FuseResult(s.method, q, bq + b, notes, warnings=warnings)
+        if bias_rows is not None:
+            fused = FuseResult(s.method, q, bq[bias_rows] + b, notes, warnings=warnings,
+                               bias_rows=bias_rows)
+        else:
+            fused = FuseResult(s.method, q, np.add(bq, b, out=bq), notes, warnings=warnings)
         if not np.any(b) and not rest.any() and not at_limit:
             # no pre-flight bias and no rest VQF learnt one at: its estimate (within ±2 deg/s)
             # comes from motion alone, an uncalibrated board's bias up to ±20 deg/s (session 4,
@@ -354,9 +373,11 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int) -> FuseResult:
         notes.append(f"smoothed in {len(pieces)} pieces between the gaps longer than "
                      f"{step_cap(fs):g} s")
     del g_in
+    if bias_rows is not None:
+        bq, sigma = bq[bias_rows], sigma[bias_rows]
     return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
-                                      _calibration_check(data, b_first)), data, b_rest,
-                           b_first is not None, rest_sigma)
+                                      _calibration_check(data, b_first), bias_rows=bias_rows),
+                           data, b_rest, b_first is not None, rest_sigma)
 
 
 UNCALIBRATED_BIAS_DPS = 20.0
@@ -449,6 +470,27 @@ def _with_rest_bias(r: FuseResult, data: ImuData, b_rest: np.ndarray | None,
         "; calibrate the gyro (imucal calibrate, then --calibration cal.json) or record ≥ 1 s "
         "still")
     return r
+
+
+def _quaternion_rows(g: np.ndarray, a: np.ndarray, t: np.ndarray, q0: np.ndarray,
+                     qs: QuaternionFilterSettings, b0: np.ndarray | None,
+                     b0_sigma: np.ndarray | None, temp: np.ndarray | None, rows: np.ndarray,
+                     acc0: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """The quaternion filter's attitude (N×4), its bias and σ at ``rows`` only, and whether it
+    saw a rest, run a block at a time (:func:`filter_blocks`: the whole run's values)."""
+    q = np.empty((len(t), 4))
+    bias = np.empty((len(rows), 3))
+    sigma = np.empty((len(rows), 3))
+    rested = False
+    for a0, z, r in filter_blocks(g, a, t, q0, qs, b0=b0, b0_sigma=b0_sigma, temp=temp,
+                                  acc0=acc0):
+        q[a0:z] = r.q
+        i, j = np.searchsorted(rows, [a0, z])
+        bias[i:j] = r.bias[rows[i:j] - a0]
+        sigma[i:j] = r.bias_sigma[rows[i:j] - a0]
+        rested = rested or bool(r.rest.any())
+    return q, bias, sigma, rested
 
 
 def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:

@@ -132,7 +132,8 @@ def fuse_cmd(
                              kinematics=None if kinematics is None else kinematics.value)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
-    result = fuse(data, settings)
+    rows = _bias_rows(data.n)  # only what --json shows of the bias (issue 19 item 5)
+    result = fuse(data, settings, bias_rows=rows)
     q_true = load_reference(data, reference)
     rmse = inclination_rmse_deg(result.q, q_true) if q_true is not None else None
     if output is not None:
@@ -158,7 +159,7 @@ def fuse_cmd(
         "final_attitude_deg": {"roll": roll, "pitch": pitch, "yaw": yaw},
         "gyro_bias_estimate": None if result.bias is None else
         np.asarray(result.bias)[-1].tolist(),
-        "gyro_bias": _bias_json(data.t, result.bias, result.bias_sigma),
+        "gyro_bias": _bias_json(data.t, result.bias, result.bias_sigma, result.bias_rows),
         "inflight_drift": {"t_s": td.tolist(), "drift": dr.tolist(),
                            "mean": dr.mean(axis=0).tolist()},
         "yaw_note": YAW_NOTE,
@@ -188,15 +189,22 @@ def fuse_cmd(
         console.print(f"[green]wrote[/] {escape(str(output))}")
 
 
-def _bias_json(t: np.ndarray, bias, sigma, max_points: int = 200) -> dict | None:
-    """The bias estimate and its σ over time, decimated to ≤ ``max_points``, SI units."""
+def _bias_rows(n: int, max_points: int = 200) -> np.ndarray:
+    """The samples at which --json gives the bias and its σ: evenly spread, the first and the
+    last sample included, at most ``max_points`` (the last appended to a ceil(n/max)-step
+    grid made max + 1, session 4 T3)."""
+    return np.unique(np.linspace(0, n - 1, min(n, max_points)).round().astype(int))
+
+
+def _bias_json(t: np.ndarray, bias, sigma, rows: np.ndarray | None = None) -> dict | None:
+    """The bias estimate and its σ over time at :func:`_bias_rows`, SI units; ``rows``: the
+    rows ``bias`` and ``sigma`` are already given at (None: every sample)."""
     if bias is None or np.ndim(bias) != 2:
         return None
-    # evenly spread, the first and the last sample included: at most max_points (the last
-    # appended to a ceil(n/max)-step grid made max + 1, session 4 T3)
-    idx = np.unique(np.linspace(0, len(t) - 1, min(len(t), max_points)).round().astype(int))
-    return {"units": "rad/s", "t_s": t[idx].tolist(), "estimate": np.asarray(bias)[idx].tolist(),
-            "sigma": None if sigma is None else np.asarray(sigma)[idx].tolist(),
+    idx = _bias_rows(len(t))
+    at = slice(None) if rows is not None else idx
+    return {"units": "rad/s", "t_s": t[idx].tolist(), "estimate": np.asarray(bias)[at].tolist(),
+            "sigma": None if sigma is None else np.asarray(sigma)[at].tolist(),
             "final": np.asarray(bias)[-1].tolist(),
             "final_sigma": None if sigma is None else np.asarray(sigma)[-1].tolist()}
 

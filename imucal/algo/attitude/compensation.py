@@ -58,16 +58,34 @@ def compensate(x_gyro: np.ndarray, x_acc: np.ndarray, dt: float, order: int,
 
 
 def compensation_euler(gyro, accel, t, rate_hz: float, order: int = 3,
-                       time_constant: float = 2.0) -> np.ndarray:
+                       time_constant: float = 2.0, bias=None) -> np.ndarray:
     """The thesis' form on the Euler angles roll and pitch (breaks near pitch ±90° and when the
-    gyro channel's drift is not small)."""
-    q_g = strapdown(gyro, t, initial_attitude(accel, rate_hz))
+    gyro channel's drift is not small), of ``gyro − bias`` (``bias``: 3 values, rad/s, or
+    None). :func:`compensate` of each angle a block of rows at a time into the gyro channel's
+    own angles (the wrapped differences unwrapped across the blocks, the filter's state carried
+    on): the whole-array result to the bit with a block's temporaries (issue 19 item 5;
+    tests/test_memory.py)."""
+    from scipy import signal
+
+    q_g = strapdown(gyro, t, initial_attitude(accel, rate_hz), bias=bias)
     roll_g, pitch_g, yaw_g = quat.to_euler(q_g)
-    roll_a, pitch_a = tilt_angles(accel)
+    del q_g
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / rate_hz
-    roll = compensate(roll_g, roll_a, dt, order, time_constant)
-    pitch = compensate(pitch_g, pitch_a, dt, order, time_constant)
-    return quat.from_euler(roll, pitch, yaw_g)
+    b, a = filter_coefficients(order, time_constant, dt)
+    zi_0 = signal.lfilter_zi(b, a)
+    angles = (roll_g, pitch_g)
+    unwrap = (quat.Unwrap(), quat.Unwrap())
+    zi: list[np.ndarray | None] = [None, None]
+    for s in range(0, len(roll_g), quat.BLOCK):
+        e = min(len(roll_g), s + quat.BLOCK)
+        for c, x_acc in enumerate(tilt_angles(accel[s:e])):
+            x = angles[c][s:e]
+            d = unwrap[c].next(np.angle(np.exp(1j * (x - x_acc))))
+            if zi[c] is None:
+                zi[c] = zi_0 * d[0]
+            fe, zi[c] = signal.lfilter(b, a, d, zi=zi[c])
+            x -= fe  # into the gyro channel's angle: x̂ = x_gyro − F·(x_gyro − x_acc)
+    return quat.from_euler(roll_g, pitch_g, yaw_g)
 
 
 def compensation(gyro, accel, t, rate_hz: float, order: int = 3,
@@ -80,22 +98,21 @@ def compensation(gyro, accel, t, rate_hz: float, order: int = 3,
     the result corrects the gyro channel: q̂ = Exp(F·ε) ⊗ q_g. For small tilts this is the
     thesis' per-angle scheme; written on the vector it holds at any attitude.
 
-    ``bias`` (3, rad/s): the attitude of ``gyro − bias``, the difference formed only for the
-    strapdown and freed with it; the error vector goes once it is filtered, and the correction
-    is applied in place (memory, issue 19 item 5: the same values)."""
-    q_g = strapdown(gyro if bias is None else gyro - np.asarray(bias, float), t,
-                    initial_attitude(accel, rate_hz))
-    eps = kernels.tilt_error(q_g, np.ascontiguousarray(accel, float))
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / rate_hz
-    b, a = filter_coefficients(order, time_constant, dt)
+    ``bias`` (3, rad/s): the attitude of ``gyro − bias`` (formed a block at a time by the
+    strapdown). ε, its filtering (the filter's state carried from block to block) and the
+    correction in place go a block of rows at a time: the whole-array result to the bit
+    without ε's and F·ε's N×2 arrays (memory, issue 19 item 5; tests/test_memory.py)."""
     from scipy import signal
 
-    zi = signal.lfilter_zi(b, a)[:, None] * eps[0][None, :]
-    corr, _ = signal.lfilter(b, a, eps, axis=0, zi=zi)
-    del eps
-    # Exp(F·ε) ⊗ q_g into q_g a block of rows at a time: every row is its own, so this is the
-    # whole-array result without a second N×4 array
-    for a in range(0, len(q_g), quat.BLOCK):
-        q_g[a:a + quat.BLOCK] = kernels.world_correct(
-            np.ascontiguousarray(corr[a:a + quat.BLOCK]), q_g[a:a + quat.BLOCK])
+    q_g = strapdown(gyro, t, initial_attitude(accel, rate_hz), bias=bias)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / rate_hz
+    b, a = filter_coefficients(order, time_constant, dt)
+    zi = None
+    for s in range(0, len(q_g), quat.BLOCK):
+        e = min(len(q_g), s + quat.BLOCK)
+        eps = kernels.tilt_error(q_g[s:e], np.ascontiguousarray(accel[s:e], float))
+        if zi is None:
+            zi = signal.lfilter_zi(b, a)[:, None] * eps[0][None, :]
+        corr, zi = signal.lfilter(b, a, eps, axis=0, zi=zi)
+        q_g[s:e] = kernels.world_correct(np.ascontiguousarray(corr), q_g[s:e])
     return q_g

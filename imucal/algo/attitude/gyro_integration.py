@@ -32,11 +32,26 @@ def _strapdown(gyr, t, q0, out):
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = qw, qx, qy, qz
 
 
-def strapdown(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray) -> np.ndarray:
-    """Attitude (N×4) from integrating the rates (N×3, rad/s) from ``q0``."""
-    out = np.empty((len(t), 4))
-    _strapdown(np.ascontiguousarray(gyro, float), np.ascontiguousarray(t, float),
-               np.asarray(q0, float), out)
+def strapdown(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
+              bias: np.ndarray | None = None) -> np.ndarray:
+    """Attitude (N×4) from integrating the rates ``gyro − bias`` (N×3, rad/s; ``bias``: 3
+    values or N×3, None: the gyro as it is) from ``q0``. With a bias the difference is formed
+    a block of :data:`quaternion.BLOCK` rows at a time, not as an N×3 copy (issue 19 item 5):
+    each block starts from the attitude the one before ended at (the kernel writes its start
+    unchanged), so the result is ``strapdown(gyro − bias, t, q0)`` to the bit."""
+    n = len(t)
+    out = np.empty((n, 4))
+    t = np.ascontiguousarray(t, float)
+    if bias is None:
+        _strapdown(np.ascontiguousarray(gyro, float), t, np.asarray(q0, float), out)
+        return out
+    bias = np.asarray(bias, float)
+    q = np.asarray(q0, float)
+    for s in range(0, n, quat.BLOCK):
+        a, e = max(s - 1, 0), min(n, s + quat.BLOCK)  # from the last row of the block before
+        g = gyro[a:e] - (bias[a:e] if bias.ndim == 2 else bias)
+        _strapdown(np.ascontiguousarray(g, float), t[a:e], q, out[a:e])
+        q = out[e - 1].copy()
     return out
 
 
@@ -69,13 +84,28 @@ def _euler(gyr, t, r0, p0, y0, out):
         out[k, 0], out[k, 1], out[k, 2] = r, p, y
 
 
-def euler_kinematics(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray) -> np.ndarray:
-    """Attitude (N×4) from the thesis' Euler-angle kinematic equations (Euler steps)."""
+def euler_kinematics(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
+                     bias: np.ndarray | None = None) -> np.ndarray:
+    """Attitude (N×4) from the thesis' Euler-angle kinematic equations (Euler steps) of the
+    rates ``gyro − bias`` (``bias``: 3 values, rad/s, or None). A block of
+    :data:`quaternion.BLOCK` rows at a time, each from the angles the one before ended at
+    (the kernel writes its start unchanged), each block's angles turned into quaternions at
+    once: the whole-array result to the bit without the N×3 angles nor an N×3 ``gyro − bias``
+    (issue 19 item 5; tests/test_memory.py)."""
     r0, p0, y0 = quat.to_euler(np.asarray(q0, float))
-    out = np.empty((len(t), 3))
-    _euler(np.ascontiguousarray(gyro, float), np.ascontiguousarray(t, float), float(r0),
-           float(p0), float(y0), out)
-    return quat.from_euler(out[:, 0], out[:, 1], out[:, 2])
+    start = (float(r0), float(p0), float(y0))
+    n = len(t)
+    t = np.ascontiguousarray(t, float)
+    out = np.empty((n, 4))
+    angles = np.empty((min(n, quat.BLOCK + 1), 3))
+    for s in range(0, n, quat.BLOCK):
+        a, e = max(s - 1, 0), min(n, s + quat.BLOCK)
+        g = gyro[a:e] if bias is None else gyro[a:e] - np.asarray(bias, float)
+        ang = angles[:e - a]
+        _euler(np.ascontiguousarray(g, float), t[a:e], start[0], start[1], start[2], ang)
+        start = (float(ang[-1, 0]), float(ang[-1, 1]), float(ang[-1, 2]))
+        out[s:e] = quat._from_euler(ang[s - a:, 0], ang[s - a:, 1], ang[s - a:, 2])
+    return out
 
 
 def integrate(q0: np.ndarray, omega: np.ndarray, dt: np.ndarray) -> np.ndarray:

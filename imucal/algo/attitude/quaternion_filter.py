@@ -75,6 +75,7 @@ them equal.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -1011,7 +1012,7 @@ def start_accel(accel: np.ndarray, t: np.ndarray, seconds: float = 0.5) -> np.nd
     first ``seconds`` (a single sample carries the motors' vibration, which the low-pass
     would show for seconds)."""
     n = max(1, int(np.searchsorted(t, t[0] + seconds)))
-    return np.asarray(accel[:n], float).mean(axis=0)
+    return np.ascontiguousarray(accel[:n], float).mean(axis=0)  # (a view: summed as a copy)
 
 
 def initial_variance(settings: QuaternionFilterSettings, b0_sigma: np.ndarray | None):
@@ -1042,14 +1043,8 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     t = np.ascontiguousarray(t, float)
     gyro = np.ascontiguousarray(gyro, float)
     accel = np.ascontiguousarray(accel, float)
-    theta = temperature_offset(temp, t, settings)
-    coef = QuaternionCoefficients.from_settings(settings, t, uses_temperature(temp, settings)
-                                                ).as_array()
-    state = np.empty(STATE_SIZE)
-    _init_state(gyro[0], start_accel(accel, t) if acc0 is None else np.asarray(acc0, float),
-                coef, np.asarray(q0, float),
-                np.zeros(3) if b0 is None else np.asarray(b0, float),
-                initial_variance(settings, b0_sigma), b0_sigma is not None, state)
+    coef, state, theta = _start(gyro, accel, t, q0, settings, b0, b0_sigma, temp,
+                                acc0=acc0)
     _run(gyro, accel, t, theta,
          np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
          bias is not None, coef, t[1] - t[0] if n > 1 else 0.0, state,
@@ -1057,6 +1052,74 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     np.maximum(out.bias_sigma, 0.0, out=out.bias_sigma)  # in place: no N×3 temporary (item 5)
     np.sqrt(out.bias_sigma, out=out.bias_sigma)
     return out
+
+
+def _start(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,
+           settings: QuaternionFilterSettings, b0: np.ndarray | None,
+           b0_sigma: np.ndarray | None, temp: np.ndarray | None,
+           acc0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`run_quaternion_filter`'s coefficients, starting state and θ (N) for :func:`_run`
+    (``t`` contiguous, N ≥ 1)."""
+    theta = temperature_offset(temp, t, settings)
+    coef = QuaternionCoefficients.from_settings(settings, t, uses_temperature(temp, settings)
+                                                ).as_array()
+    state = np.empty(STATE_SIZE)
+    _init_state(np.ascontiguousarray(gyro[0], float),
+                start_accel(accel, t) if acc0 is None else np.asarray(acc0, float), coef,
+                np.asarray(q0, float),
+                np.zeros(3) if b0 is None else np.asarray(b0, float),
+                initial_variance(settings, b0_sigma), b0_sigma is not None, state)
+    return coef, state, theta
+
+
+BLOCK = 1 << 16
+"""Samples per call of the kernel in :func:`filter_blocks`."""
+
+
+Rows = np.ndarray | Callable[[int, int], np.ndarray]
+"""An N×3 input of :func:`filter_blocks`: an array (any layout), or a function giving rows
+a … z−1 of one that is not held (a reversed, negated gyro)."""
+
+
+def _rows(x: Rows, a: int, z: int) -> np.ndarray:
+    return x(a, z) if callable(x) else np.ascontiguousarray(x[a:z], float)
+
+
+def filter_blocks(gyro: Rows, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,
+                  settings: QuaternionFilterSettings = DEFAULT_QUATERNION,
+                  b0: np.ndarray | None = None, b0_sigma: np.ndarray | None = None,
+                  bias: Rows | None = None, temp: np.ndarray | None = None,
+                  acc0: np.ndarray | None = None,
+                  block: int = BLOCK) -> Iterator[tuple[int, int, QuaternionFilterResult]]:
+    """:func:`run_quaternion_filter` a block of ``block`` samples at a time: yields (a, z, the
+    result's rows a … z−1). The kernel's state carries from block to block (as the live
+    filter's does), so the rows are the whole run's to the bit; a caller keeps what it needs
+    of each block instead of the five N-long outputs (≈ 90 B per sample; issue 19 item 5).
+    The yielded arrays are reused by the next block: copy what is kept. ``gyro``, ``accel``,
+    ``bias`` and ``temp`` may be views of any layout (a reversed one: each block is made
+    contiguous alone); ``gyro`` and ``bias`` also functions of (a, z) giving those rows."""
+    n = len(t)
+    if n == 0:
+        return
+    t = np.ascontiguousarray(t, float)
+    coef, state, theta = _start(_rows(gyro, 0, 1), accel, t, q0, settings, b0, b0_sigma, temp,
+                                acc0=acc0)
+    m = min(block, n)
+    buf = QuaternionFilterResult(np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3)),
+                                 np.zeros(m, np.bool_), np.zeros(m, np.bool_))
+    no_bias = np.zeros((1, 3))
+    dt0 = t[1] - t[0] if n > 1 else 0.0
+    for a in range(0, n, block):
+        z = min(n, a + block)
+        k = z - a
+        r = QuaternionFilterResult(buf.q[:k], buf.bias[:k], buf.bias_sigma[:k], buf.rest[:k],
+                                   buf.turning[:k])
+        _run(_rows(gyro, a, z), np.ascontiguousarray(accel[a:z], float), t[a:z], theta[a:z],
+             no_bias if bias is None else _rows(bias, a, z),
+             bias is not None, coef, dt0, state, r.q, r.bias, r.bias_sigma, r.rest, r.turning)
+        np.maximum(r.bias_sigma, 0.0, out=r.bias_sigma)
+        np.sqrt(r.bias_sigma, out=r.bias_sigma)
+        yield a, z, r
 
 
 def quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,

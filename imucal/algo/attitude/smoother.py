@@ -34,16 +34,19 @@ vertical onto the blend by the smallest rotation.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
 from imucal.algo.attitude.drift_smoother import DEFAULT_DRIFT, DriftSmootherSettings, drift_bias
 from imucal.algo.attitude.gyro_integration import strapdown
 from imucal.algo.attitude.offline_bias import still_start
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
+    filter_blocks,
     run_quaternion_filter,
     turn_mask,
 )
@@ -94,6 +97,31 @@ def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return -g_next[::-1], np.ascontiguousarray((t[-1] - t)[::-1])
 
 
+def _reversed_rows(x: np.ndarray) -> Callable[[int, int], np.ndarray]:
+    """Rows a … z−1 of :func:`_reverse`'s gyro (``x`` N×3: −x[N−1], then −x[N−j] at row j),
+    made on demand for :func:`filter_blocks` instead of held (24 B per sample)."""
+    n = len(x)
+
+    def rows(a: int, z: int) -> np.ndarray:
+        out = np.empty((z - a, 3))
+        lo = max(a, 1)
+        np.negative(x[n - z + 1:n - lo + 1][::-1], out=out[lo - a:])
+        if a == 0:
+            np.negative(x[n - 1], out=out[0])
+        return out
+    return rows
+
+
+def _still_start_reversed(gyro: np.ndarray, accel: np.ndarray, rate_hz: float
+                          ) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`still_start` of :func:`_reverse`'s gyro and the reversed accelerometer, from the
+    rows it looks at only."""
+    m = min(len(gyro), max(2, int(round(rate_hz))) + 1)  # (still_start's n, and one more)
+    if m < len(gyro):
+        return still_start(_reversed_rows(gyro)(0, m), accel[::-1], rate_hz)
+    return still_start(_reverse(gyro, np.zeros(len(gyro)))[0], accel[::-1], rate_hz)
+
+
 def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                  s: SmootherSettings = DEFAULT_SMOOTHER, temp: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -125,93 +153,137 @@ def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: flo
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """The quaternion filter forward and backward: their bias estimates combined by inverse
     variance (N×3) and its 1σ (N×3), the turns (N), the rests of either pass (N), and the
-    still start's bias (3, None when the recording starts in motion)."""
-    if len(t) < 3:
-        return (np.zeros((len(t), 3)), np.full((len(t), 3), np.inf), np.zeros(len(t), bool),
-                np.zeros(len(t), bool), None)
-    b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
-    fwd = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
-                                s0, temp=temp)
-    # memory (issue 19 item 5): the passes' attitudes are not needed here, and the
-    # combination is computed in place, with the same operations as
-    # bias = (wf·b_f + wb·b_b)/(wf + wb), wf = 1/σ_f², wb = 1/σ_b², σ = 1/√(wf + wb)
-    f_bias, wf, f_rest, f_turn = fwd.bias, fwd.bias_sigma, fwd.rest, fwd.turning
-    del fwd
-    gr, tr = _reverse(gyro, t)
-    ar = accel[::-1]
-    b1, s1 = still_start(gr, ar, rate_hz) or (None, None)
-    bwd = run_quaternion_filter(gr, ar, tr, initial_attitude(ar, rate_hz), s.bias, b1, s1,
-                                temp=None if temp is None else np.asarray(temp)[::-1])
-    del gr, ar
-    turns = turn_mask(f_turn, t, s.bias) | turn_mask(bwd.turning, tr, s.bias)[::-1]
-    rest = f_rest | bwd.rest[::-1]
-    del f_turn, f_rest
-    # the backward pass's bias at reversed sample j belongs to the step that ends at k = N−1−j,
-    # whose reading is sample k+1: shift back by one, and turn the sign
+    still start's bias (3, None when the recording starts in motion).
+
+    Memory (issue 19 item 5): both passes run a block at a time (:func:`filter_blocks`) and
+    keep only what is used — not their attitudes; the backward pass's inputs are views or made
+    a block at a time, and its bias and σ go into the combination block by block, computed in
+    place with the operations, row by row, of
+    bias = (wf·b_f + wb·b_b)/(wf + wb), wf = 1/σ_f², wb = 1/σ_b², σ = 1/√(wf + wb)."""
     n = len(t)
-    bb = np.empty((n, 3))
-    bb[:-1] = bwd.bias[::-1][1:]
-    bb[-1] = bwd.bias[0]
-    np.negative(bb, out=bb)
-    wb = np.empty((n, 3))
-    wb[:-1] = bwd.bias_sigma[::-1][1:]
-    wb[-1] = bwd.bias_sigma[0]
-    del bwd
-    for w in (wf, wb):
-        np.square(w, out=w)
-        np.divide(1.0, w, out=w)
+    if n < 3:
+        return (np.zeros((n, 3)), np.full((n, 3), np.inf), np.zeros(n, bool),
+                np.zeros(n, bool), None)
+    b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
+    f_bias, wf = np.empty((n, 3)), np.empty((n, 3))
+    f_rest, f_turn = np.empty(n, bool), np.empty(n, bool)
+    for a, z, r in filter_blocks(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
+                                 s0, temp=temp):
+        f_bias[a:z], wf[a:z], f_rest[a:z], f_turn[a:z] = r.bias, r.bias_sigma, r.rest, r.turning
+    np.square(wf, out=wf)
+    np.divide(1.0, wf, out=wf)
     np.multiply(wf, f_bias, out=f_bias)
+    tr = np.ascontiguousarray((t[-1] - t)[::-1])
+    ar = accel[::-1]
+    b1, s1 = _still_start_reversed(gyro, accel, rate_hz) or (None, None)
+    b_rest, b_turn = np.empty(n, bool), np.empty(n, bool)
+    last: tuple[np.ndarray, np.ndarray] | None = None
+    # the backward pass's bias at reversed sample j belongs to the step that ends at k = N−1−j,
+    # whose reading is sample k+1: shift back by one (row k takes j = N−2−k; the last row
+    # j = 0), and turn the sign
+    for a, z, r in filter_blocks(_reversed_rows(gyro), ar, tr, initial_attitude(ar, rate_hz),
+                                 s.bias, b1, s1,
+                                 temp=None if temp is None else np.asarray(temp)[::-1]):
+        b_rest[a:z], b_turn[a:z] = r.rest, r.turning
+        if a == 0:
+            last = (-r.bias[0], r.bias_sigma[0].copy())
+        zz = min(z, n - 1)
+        if zz > a:
+            rows = slice(n - 1 - zz, n - 1 - a)
+            _combine(f_bias[rows], wf[rows], np.negative(r.bias[:zz - a][::-1]),
+                     r.bias_sigma[:zz - a][::-1].copy())
+    assert last is not None
+    _combine(f_bias[-1:], wf[-1:], last[0][None, :], last[1][None, :])
+    turns = turn_mask(f_turn, t, s.bias) | turn_mask(b_turn, tr, s.bias)[::-1]
+    rest = f_rest | b_rest[::-1]
+    return f_bias, wf, turns, rest, b0
+
+
+def _combine(f: np.ndarray, wf: np.ndarray, bb: np.ndarray, wb: np.ndarray) -> None:
+    """Rows of :func:`_two_passes`' combination: ``f`` holds wf·b_f and ``wf`` 1/σ_f² (in
+    place: the combined bias and its σ), ``bb`` b_b, ``wb`` σ_b (both overwritten)."""
+    np.square(wb, out=wb)
+    np.divide(1.0, wb, out=wb)
     np.multiply(wb, bb, out=bb)
-    np.add(f_bias, bb, out=f_bias)
-    del bb
+    np.add(f, bb, out=f)
     np.add(wf, wb, out=wf)
-    del wb
-    np.divide(f_bias, wf, out=f_bias)
+    np.divide(f, wf, out=f)
     np.sqrt(wf, out=wf)
     np.divide(1.0, wf, out=wf)
-    return f_bias, wf, turns, rest, b0
 
 
 def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
                leave_out: np.ndarray | None = None) -> np.ndarray:
     """The zero-phase estimate (module docstring); needs regular sampling for the filter.
     ``leave_out`` (N): samples whose accelerometer is replaced, in frame I, by the
-    interpolation between its neighbours (coordinated turns)."""
-    q_i = strapdown(gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    interpolation between its neighbours (coordinated turns). Memory (issue 19 item 5): the
+    low-pass in the rotated accelerometer's memory, the vertical turned into frame I's a
+    block of rows at a time (every row its own: the same values)."""
+    q_i = strapdown(gyro, t, np.array([1.0, 0.0, 0.0, 0.0]), bias=bias)  # no N×3 gyro − bias
     a_i = kernels.rotate(q_i, accel)
     if leave_out is not None and leave_out.any() and not leave_out.all():
         keep = ~leave_out
         a_i = np.stack([np.interp(t, t[keep], a_i[keep, c]) for c in range(3)], axis=1)
         del keep
-    lp = lowpass_two_way(a_i, rate_hz, tau_s)
-    del a_i  # before the contiguous copy (issue 19 item 5)
-    lp = np.ascontiguousarray(lp)
-    return kernels.align_vertical(q_i, lp)
+    lp = np.ascontiguousarray(lowpass_two_way(a_i, rate_hz, tau_s, out=a_i))
+    del a_i
+    for a in range(0, len(q_i), quat.BLOCK):
+        q_i[a:a + quat.BLOCK] = kernels.align_vertical(q_i[a:a + quat.BLOCK],
+                                                        lp[a:a + quat.BLOCK])
+    return q_i
 
 
-def lowpass_two_way(x: np.ndarray, rate_hz: float, tau_s: float) -> np.ndarray:
+def lowpass_two_way(x: np.ndarray, rate_hz: float, tau_s: float,
+                    out: np.ndarray | None = None) -> np.ndarray:
     """x (N×3) low-passed forward and backward: second-order Butterworth at √2/(2πτ), started
-    at the mean of the first τ (:func:`_filtfilt`); x itself when too short."""
+    at the mean of the first τ (:func:`_filtfilt`, a block at a time: :func:`_filtfilt_blocks`,
+    into ``out``, which may be x itself; None: a new column-major N×3); x itself when too
+    short."""
     if len(x) <= 12:
         return x
     from scipy import signal  # only when the smoother runs (issue 19 item 3)
 
     fc = math.sqrt(2.0) / (2.0 * math.pi * tau_s)
     sos = signal.butter(2, min(fc, 0.45 * rate_hz), fs=rate_hz, output="sos")
-    return _filtfilt(sos, x, max(1, int(math.ceil(tau_s * rate_hz))))
+    return _filtfilt_blocks(sos, x, max(1, int(math.ceil(tau_s * rate_hz))), out)
 
 
 def _filtfilt(sos: np.ndarray, x: np.ndarray, n0: int) -> np.ndarray:
     """Forward then backward low-pass of x (N×3) without padding: the forward pass starts
     steady at the mean of the first n0 samples (one sample, vibrating, would be seen for
     seconds: 0.82° RMSE over a vibrating still start against 0.04° this way), the backward
-    pass steady at the forward pass's last output."""
+    pass steady at the forward pass's last output. (The whole-array version of
+    :func:`_filtfilt_blocks`, kept for the test that they agree.)"""
     from scipy import signal
 
     zi = signal.sosfilt_zi(sos)[:, :, None]
     y, _ = signal.sosfilt(sos, x, axis=0, zi=zi * x[:n0].mean(axis=0))
     y, _ = signal.sosfilt(sos, y[::-1], axis=0, zi=zi * y[-1])
     return y[::-1]
+
+
+def _filtfilt_blocks(sos: np.ndarray, x: np.ndarray, n0: int, out: np.ndarray | None = None,
+                     block: int = 1 << 16) -> np.ndarray:
+    """:func:`_filtfilt` a block of rows at a time, the filter's state carried from block to
+    block (forward from the first, backward from the last): the same values to the bit, into
+    ``out`` (N×3; x itself allowed; None: a new one laid out column-major, as sosfilt's output
+    is), with a block's temporaries instead of ≈ 72 B per sample (issue 19 item 5)."""
+    from scipy import signal
+
+    n = len(x)
+    zi0 = signal.sosfilt_zi(sos)[:, :, None]
+    zi = zi0 * x[:n0].mean(axis=0)
+    if out is None:
+        out = np.empty((x.shape[1], n)).T
+    for a in range(0, n, block):
+        y, zi = signal.sosfilt(sos, x[a:a + block], axis=0, zi=zi)
+        out[a:a + block] = y
+    zi = zi0 * out[-1]
+    for z in range(n, 0, -block):
+        a = max(0, z - block)
+        y, zi = signal.sosfilt(sos, out[a:z][::-1], axis=0, zi=zi)
+        out[a:z] = y[::-1]
+    return out
 
 
 def pass_weights(t: np.ndarray, still_first: bool, still_last: bool, tau_s: float
@@ -233,10 +305,9 @@ def pass_weights(t: np.ndarray, still_first: bool, still_last: bool, tau_s: floa
 
 def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
     """Average vertical of the quaternion filter run forward and backward in time, weighted
-    by :func:`pass_weights`."""
+    by :func:`pass_weights`: the attitude (N×4). :func:`forward_backward_vertical` is its
+    vertical (all :func:`smooth` uses of it) without the attitudes."""
     qs = QuaternionFilterSettings(tau_s=tau_s)
-    # memory (issue 19 item 5): the backward pass first, kept only as its vertical, then the
-    # forward one; what is N-long goes as soon as it is used
     rev = slice(None, None, -1)
     gr, tr = _reverse(gyro, t)
     still_last = still_start(gr, accel[rev], rate_hz) is not None
@@ -244,8 +315,6 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
     qb = run_quaternion_filter(gr, accel[rev], tr, initial_attitude(accel[rev], rate_hz), qs,
                                bias=br).q
     del br, gr, tr
-    # row by row, so reversing the vertical is reversing the attitude (qb itself keeps the
-    # one layout up_in_sensor is compiled for)
     up_b = kernels.up_in_sensor(qb)[rev]
     del qb
     qf = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), qs,
@@ -254,6 +323,30 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
     u = _unit_mean(kernels.up_in_sensor(qf), up_b, wb)
     del up_b, wb
     return kernels.turn_vertical(qf, u)
+
+
+def forward_backward_vertical(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
+    """``up_in_sensor(forward_backward(…))`` (N×3), both passes a block at a time
+    (:func:`filter_blocks`, their inputs views or made a block at a time): the backward pass
+    kept only as its vertical, the forward pass's blocks blended with it and turned at once —
+    every value is its row's own, so these are forward_backward's to the bit with one N×3
+    array instead of the two passes' attitudes and reversed inputs (issue 19 item 5)."""
+    n = len(t)
+    qs = QuaternionFilterSettings(tau_s=tau_s)
+    ar = accel[::-1]
+    still_last = _still_start_reversed(gyro, accel, rate_hz) is not None
+    up = np.empty((n, 3))
+    tr = np.ascontiguousarray((t[-1] - t)[::-1])
+    for a, z, r in filter_blocks(_reversed_rows(gyro), ar, tr, initial_attitude(ar, rate_hz),
+                                 qs, bias=_reversed_rows(bias)):
+        up[n - z:n - a] = kernels.up_in_sensor(r.q)[::-1]  # reversed row j is sample N−1−j
+    del tr
+    wb = pass_weights(t, still_start(gyro, accel, rate_hz) is not None, still_last, tau_s)
+    for a, z, r in filter_blocks(gyro, accel, t, initial_attitude(accel, rate_hz), qs,
+                                 bias=bias):
+        u = _unit_mean(kernels.up_in_sensor(r.q), up[a:z], wb[a:z])
+        up[a:z] = kernels.up_in_sensor(kernels.turn_vertical(r.q, u))
+    return up
 
 
 def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
@@ -281,7 +374,7 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     n = len(t)
     if n < 64 or tau_s <= 0:
         return 0.0
-    q_i = strapdown(gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    q_i = strapdown(gyro, t, np.array([1.0, 0.0, 0.0, 0.0]), bias=bias)  # no N×3 gyro − bias
     a_i = kernels.rotate(q_i, accel)
     # in a_i's memory (rotate's output, C-contiguous, the quotient's layout): issue 19 item 5
     u = np.divide(a_i, np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9), out=a_i)
@@ -306,7 +399,11 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     seg = min(len(x), int(60.0 * fs_d))
     f, px = signal.welch(x, fs=fs_d, nperseg=seg, axis=0)
     del x
-    w_i = kernels.rotate(q_i, gyro - bias)  # the rate in frame I; about its vertical m
+    w_i = np.empty((n, 3))  # the rate in frame I, a block at a time; about its vertical m
+    for a in range(0, n, quat.BLOCK):
+        rows = slice(a, a + quat.BLOCK)
+        w_i[rows] = kernels.rotate(q_i[rows], gyro[rows] - (bias[rows] if np.ndim(bias) == 2
+                                                             else bias))
     del q_i
     p_m = np.einsum("nj,j->n", w_i, m)
     w_h = w_i  # less its part about the vertical m, in place: it turns frame I, no tilt
@@ -363,12 +460,12 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     # then not held while the filter runs both ways (memory, issue 19 item 5)
     up_fb = None
     if w > 0:
-        q_fb = forward_backward(gyro, accel, t, rate_hz, bias, settings.tau_s)
-        up_fb = kernels.up_in_sensor(q_fb)
-        del q_fb
+        up_fb = forward_backward_vertical(gyro, accel, t, rate_hz, bias, settings.tau_s)
     q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s, turns)
-    if up_fb is not None:
-        u = _unit_mean(kernels.up_in_sensor(q), up_fb, w)
+    if up_fb is not None:  # into q a block of rows at a time (every row its own)
+        for a in range(0, len(q), quat.BLOCK):
+            rows = slice(a, a + quat.BLOCK)
+            q[rows] = kernels.turn_vertical(q[rows], _unit_mean(kernels.up_in_sensor(q[rows]),
+                                                                up_fb[rows], w))
         del up_fb
-        q = kernels.turn_vertical(q, u)
     return (q, bias, sigma) if with_sigma else (q, bias)

@@ -5,29 +5,67 @@ from __future__ import annotations
 
 import numpy as np
 
+from imucal.algo import quaternion as quat
 from imucal.errors import ImucalError
 
+BLOCK = quat.BLOCK
+"""Samples per ``VQF.updateBatch`` call of the online filter: its state persists from call to
+call, so block after block is the one whole-recording call to the bit, without its full-length
+outputs the caller does not use (the bias σ: 8 B per sample) nor the gyro less the bias
+removed first (24 B per sample; issue 19 item 5)."""
 
-def vqf_attitude(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False):
-    """Attitude (N×4) and bias (N×3) from VQF."""
-    q, bias, _ = vqf_run(gyro, accel, t, offline)
-    return q, bias
+
+def vqf_attitude(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False,
+                 bias: np.ndarray | None = None):
+    """Attitude (N×4) and bias (N×3) from VQF (:func:`vqf_run`)."""
+    q, b, _ = vqf_run(gyro, accel, t, offline, bias)
+    return q, b
 
 
 def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False,
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            bias: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Attitude (N×4), bias (N×3, rad/s) and VQF's rest detection (N, bool: where it learnt
-    the bias at rest; never, and its estimate comes from motion alone)."""
+    the bias at rest; never, and its estimate comes from motion alone) of ``gyro − bias``
+    (``bias``: 3 values, rad/s, removed first; None: none). Online: a block of :data:`BLOCK`
+    samples at a time (:func:`vqf_run_reference` is the one call on whole arrays)."""
     try:
         from vqf import VQF, offlineVQF
     except ImportError:  # pragma: no cover - vqf is a dependency
         raise ImucalError("the vqf method needs the vqf package: pip install vqf") from None
     ts = float(np.median(np.diff(t)))
-    g = np.ascontiguousarray(gyro, dtype=np.float64)
-    a = np.ascontiguousarray(accel, dtype=np.float64)
-    if offline:
+    b = None if bias is None else np.asarray(bias, np.float64)
+    if offline:  # the whole recording at once (its backward pass needs it)
+        g = np.ascontiguousarray(gyro if b is None else gyro - b, dtype=np.float64)
+        a = np.ascontiguousarray(accel, dtype=np.float64)
         out = offlineVQF(g, a, None, ts)
-    else:
-        out = VQF(ts).updateBatch(g, a)
+        del g, a
+        return np.asarray(out["quat6D"]), np.asarray(out["bias"]), \
+            np.asarray(out["restDetected"], bool)
+    n = len(gyro)
+    q = np.empty((n, 4))
+    bq = np.empty((n, 3))
+    rest = np.empty(n, bool)
+    f = VQF(ts)
+    for s in range(0, n, BLOCK):
+        g = np.ascontiguousarray(gyro[s:s + BLOCK] if b is None else gyro[s:s + BLOCK] - b,
+                                 dtype=np.float64)
+        r = f.updateBatch(g, np.ascontiguousarray(accel[s:s + BLOCK], dtype=np.float64))
+        q[s:s + BLOCK] = r["quat6D"]
+        bq[s:s + BLOCK] = r["bias"]
+        rest[s:s + BLOCK] = r["restDetected"]
+    return q, bq, rest
+
+
+def vqf_run_reference(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray,
+                      offline: bool = False, bias: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`vqf_run` by one ``updateBatch`` (or ``offlineVQF``) call on whole arrays."""
+    from vqf import VQF, offlineVQF
+
+    ts = float(np.median(np.diff(t)))
+    g = np.ascontiguousarray(gyro if bias is None else gyro - np.asarray(bias, float),
+                             dtype=np.float64)
+    a = np.ascontiguousarray(accel, dtype=np.float64)
+    out = offlineVQF(g, a, None, ts) if offline else VQF(ts).updateBatch(g, a)
     return np.asarray(out["quat6D"]), np.asarray(out["bias"]), \
         np.asarray(out["restDetected"], bool)
