@@ -1045,6 +1045,7 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
     accel = np.ascontiguousarray(accel, float)
     coef, state, theta = _start(gyro, accel, t, q0, settings, b0, b0_sigma, temp,
                                 acc0=acc0)
+    assert theta is not None
     _run(gyro, accel, t, theta,
          np.zeros((1, 3)) if bias is None else np.ascontiguousarray(bias, float),
          bias is not None, coef, t[1] - t[0] if n > 1 else 0.0, state,
@@ -1057,10 +1058,11 @@ def run_quaternion_filter(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0
 def _start(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,
            settings: QuaternionFilterSettings, b0: np.ndarray | None,
            b0_sigma: np.ndarray | None, temp: np.ndarray | None,
-           acc0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`run_quaternion_filter`'s coefficients, starting state and θ (N) for :func:`_run`
-    (``t`` contiguous, N ≥ 1)."""
-    theta = temperature_offset(temp, t, settings)
+           acc0: np.ndarray | None = None, whole_theta: bool = True
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`run_quaternion_filter`'s coefficients, starting state and θ (N; None unless
+    ``whole_theta``) for :func:`_run` (``t`` contiguous, N ≥ 1)."""
+    theta = temperature_offset(temp, t, settings) if whole_theta else None
     coef = QuaternionCoefficients.from_settings(settings, t, uses_temperature(temp, settings)
                                                 ).as_array()
     state = np.empty(STATE_SIZE)
@@ -1102,9 +1104,18 @@ def filter_blocks(gyro: Rows, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,
     if n == 0:
         return
     t = np.ascontiguousarray(t, float)
-    coef, state, theta = _start(_rows(gyro, 0, 1), accel, t, q0, settings, b0, b0_sigma, temp,
-                                acc0=acc0)
+    coef, state, _ = _start(_rows(gyro, 0, 1), accel, t, q0, settings, b0, b0_sigma, temp,
+                            acc0=acc0, whole_theta=False)
+    # θ a block at a time: temperature_offset's low-pass by its streaming twin (the same
+    # recursion, to the bit), under temperature_offset's conditions
+    use_t = not (temp is None or settings.bias_tempco_dps_per_c <= 0 or n < 2
+                 or not np.all(np.isfinite(temp)))
+    if use_t:
+        dt = float(np.median(np.diff(t)))
+        temp_al = dt / (settings.temperature_tau_s + dt)
+    t_state = np.zeros(3)
     m = min(block, n)
+    theta = np.zeros(m)
     buf = QuaternionFilterResult(np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3)),
                                  np.zeros(m, np.bool_), np.zeros(m, np.bool_))
     no_bias = np.zeros((1, 3))
@@ -1114,7 +1125,11 @@ def filter_blocks(gyro: Rows, accel: np.ndarray, t: np.ndarray, q0: np.ndarray,
         k = z - a
         r = QuaternionFilterResult(buf.q[:k], buf.bias[:k], buf.bias_sigma[:k], buf.rest[:k],
                                    buf.turning[:k])
-        _run(_rows(gyro, a, z), np.ascontiguousarray(accel[a:z], float), t[a:z], theta[a:z],
+        if use_t:
+            assert temp is not None
+            temperature_offset_chunk(np.ascontiguousarray(temp[a:z], float), temp_al, True,
+                                     t_state, theta[:k])
+        _run(_rows(gyro, a, z), np.ascontiguousarray(accel[a:z], float), t[a:z], theta[:k],
              no_bias if bias is None else _rows(bias, a, z),
              bias is not None, coef, dt0, state, r.q, r.bias, r.bias_sigma, r.rest, r.turning)
         np.maximum(r.bias_sigma, 0.0, out=r.bias_sigma)
