@@ -157,3 +157,47 @@ def test_reference_clock_convention_is_the_default(tmp_path):
     assert a == pytest.approx(b, abs=1e-3) and a < 3.0, (a, b)
     assert not any("clock" in w or "convention" in w for w in wa), wa
     assert any("own clock" in w for w in wb), wb
+
+
+def test_reference_rows_without_a_quaternion_are_unknown(tmp_path):
+    """Session 4, T13: a reference CSV with rows whose quaternion is empty or NaN (a motion-
+    capture tracker's dropouts: BROAD trial 01 has 162) was refused; they are read as unknown,
+    the samples next to them are left out of the score, and a warning says how much is scored.
+    A cell that is not a number at all is still refused with its line."""
+    from conftest import run_here
+
+    from imucal.analysis.fuse import inclination_rmse_deg, reference_on
+    from imucal.api import fuse
+    from imucal.io.imu_csv import read_reference_csv
+
+    flight = Path(__file__).resolve().parents[1] / "sample_logs" / "flight.mcap"
+    data = load_imu(flight)
+    full = tmp_path / "full.csv"
+    write_reference_csv(full, data.t, data.truth_q)
+    lines = full.read_text().splitlines()
+    drop = range(3001, 3163)  # 162 rows (lines 3002 … 3163), t ≈ 15 … 15.8 s
+    for k in drop:
+        lines[k] = lines[k].split(",")[0] + ",nan,,NaN,nan"
+    holes = tmp_path / "holes.csv"
+    holes.write_text("\n".join(lines) + "\n")
+    from imucal.errors import ImucalWarning
+
+    with pytest.warns(ImucalWarning, match="162 row"):
+        t_ref, q_ref = read_reference_csv(holes)
+    known = reference_on(data, t_ref, q_ref)
+    assert np.isnan(known).any(axis=1).sum() == 162  # the samples at those rows (same times)
+    ok = ~np.isnan(known).any(axis=1)
+    np.testing.assert_allclose(known[ok], data.truth_q[ok], atol=1e-6)
+    r = run_here("fuse", str(flight), "--reference", str(holes), "--method", "vqf-offline",
+                 "--json")
+    out = json.loads(r.stdout)
+    expect = inclination_rmse_deg(fuse(data, "vqf-offline").q, data.truth_q, ok)
+    assert out["inclination_rmse_deg"] == pytest.approx(expect, abs=1e-6)
+    assert any("162 row(s) without a quaternion (empty or NaN; lines 3002, 3003" in w
+               for w in out["warnings"]), out["warnings"]
+    assert any("knows the attitude at 97.3 % of the session's samples" in w
+               for w in out["warnings"]), out["warnings"]
+    lines[3001] = lines[3001].split(",")[0] + ",abc,0,0,0"
+    holes.write_text("\n".join(lines) + "\n")
+    r = run_here("fuse", str(flight), "--reference", str(holes), check=False)
+    assert r.returncode == 2 and "line 3002, column qw is not a number ('abc')" in r.stderr

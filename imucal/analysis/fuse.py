@@ -611,13 +611,16 @@ scored with a warning: the RMSE is over the covered part only (a reference with 
 dropouts, as optical truth has, stays above it)."""
 
 
-def reference_coverage_warning(data: ImuData, q_ref: np.ndarray, name: str) -> str | None:
+def reference_coverage_warning(data: ImuData, q_ref: np.ndarray, name: str,
+                               unknown_rows: bool = False) -> str | None:
     """A warning naming the fraction of the session's samples the reference (N×4, NaN rows where
-    unknown) covers, when below :data:`REFERENCE_COVERAGE_WARN`; an ImucalError when it covers
-    none (nothing to score: a time base in other units, or another session's file)."""
+    unknown) covers, when below :data:`REFERENCE_COVERAGE_WARN` — or whenever it misses any
+    with ``unknown_rows`` (a reference CSV with rows of unknown attitude, a tracker's
+    dropouts); an ImucalError when it covers none (nothing to score: a time base in other
+    units, or another session's file)."""
     ok = np.all(np.isfinite(q_ref), axis=1)
     frac = float(ok.mean()) if len(ok) else 0.0
-    if frac >= REFERENCE_COVERAGE_WARN:
+    if frac >= REFERENCE_COVERAGE_WARN and not (unknown_rows and 0 < frac < 1):
         return None
     if not ok.any():
         own = f" or on the input's own clock (t = {data.t0_s:.6g} … " \
@@ -626,6 +629,10 @@ def reference_coverage_warning(data: ImuData, q_ref: np.ndarray, name: str) -> s
                           "be seconds from the session's first sample (t = 0 … "
                           f"{data.t[-1] if data.n else 0.0:.1f} s){own}")
     idx = np.flatnonzero(ok)
+    if unknown_rows:
+        return (f"{name} knows the attitude at {100 * frac:.1f} % of the session's samples "
+                f"(t = {data.t[idx[0]]:.1f} … {data.t[idx[-1]]:.1f} s of 0 … {data.t[-1]:.1f} s, "
+                "less its unknown rows): the inclination RMSE is over those samples only")
     return (f"{name} covers {100 * frac:.1f} % of the session (t = {data.t[idx[0]]:.1f} … "
             f"{data.t[idx[-1]]:.1f} s of 0 … {data.t[-1]:.1f} s): the inclination RMSE is over "
             "that part only")

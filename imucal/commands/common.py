@@ -220,16 +220,17 @@ def load_reference(data: ImuData, reference: Path | None):
     for m in clock:  # which clock its t was read on, when the input's own clock is not 0
         warn(m)
         data.load_warnings.append(m)
-    _coverage(data, q, str(reference))
+    _coverage(data, q, str(reference), bool(np.isnan(q_ref).any()))
     return q
 
 
-def _coverage(data: ImuData, q, name: str) -> None:
-    """A reference covering little of the session: warned (stderr, and the --json "warnings"
-    through the input's warnings); covering none: refused."""
+def _coverage(data: ImuData, q, name: str, unknown_rows: bool = False) -> None:
+    """A reference covering little of the session (or, ``unknown_rows``, missing any of it):
+    warned (stderr, and the --json "warnings" through the input's warnings); covering none:
+    refused."""
     from imucal.analysis.fuse import reference_coverage_warning
 
-    w = reference_coverage_warning(data, q, name)
+    w = reference_coverage_warning(data, q, name, unknown_rows)
     if w:
         warn(w)
         data.load_warnings.append(w)

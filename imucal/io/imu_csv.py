@@ -228,12 +228,20 @@ def _check_short_rows(df: pd.DataFrame, cols: dict, required: tuple[str, ...],
                               "row")
 
 
-def _numeric(df: pd.DataFrame, cols: dict, name: str, path: Path) -> np.ndarray:
+def _numeric(df: pd.DataFrame, cols: dict, name: str, path: Path,
+             missing_ok: bool = False) -> np.ndarray:
+    """Column ``name`` as float64; a cell that is not a finite number refused with its line.
+    ``missing_ok``: an empty or NaN cell is NaN instead (a reference's unknown rows)."""
     import pandas as pd
 
     col = df[cols[name]]
     values = pd.to_numeric(col, errors="coerce").to_numpy(dtype=np.float64)
     bad = ~np.isfinite(values)
+    if missing_ok and bad.any():
+        raw = col[bad]
+        missing = raw.isna().to_numpy() | raw.astype(str).str.strip().str.lower().isin(
+            ("nan", "")).to_numpy()
+        bad[np.flatnonzero(bad)[missing]] = False
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raw = col.iloc[i]
@@ -347,10 +355,30 @@ def read_reference_csv(path: str | Path, what: str = "reference",
         warnings.warn(cut, ImucalWarning, stacklevel=2)
     t = _numeric(df, cols, "t", path)
     check_time(t, path)
-    q = np.stack([_numeric(df, cols, c, path) for c in ("qw", "qx", "qy", "qz")], axis=-1)
+    unknown_ok = what == "reference"
+    q = np.stack([_numeric(df, cols, c, path, missing_ok=unknown_ok)
+                  for c in ("qw", "qx", "qy", "qz")], axis=-1)
+    unknown = np.isnan(q).any(axis=1)
+    if unknown.any():  # markers lost: the attitude is unknown there (docs/conventions.md §3.2)
+        import warnings
+
+        from imucal.errors import ImucalWarning
+
+        q[unknown] = np.nan
+        if unknown.all():
+            raise ImucalError(f"{path}: no row has a quaternion (every qw, qx, qy, qz is empty "
+                              "or NaN): nothing to score against")
+        lines = np.flatnonzero(unknown) + 2
+        warnings.warn(
+            f"{path.name}: {int(unknown.sum())} row(s) without a quaternion (empty or NaN; line"
+            f"{'s' if len(lines) > 1 else ''} {', '.join(map(str, lines[:5]))}"
+            f"{' …' if len(lines) > 5 else ''}) are read as unknown there, as a tracker's "
+            "dropouts: the samples between them and their neighbours are not scored",
+            ImucalWarning, stacklevel=2)
     norm = np.linalg.norm(q, axis=-1)
-    if (np.abs(norm - 1) > 0.01).any():
-        i = int(np.flatnonzero(np.abs(norm - 1) > 0.01)[0])
+    off = np.abs(norm - 1) > 0.01  # NaN rows compare False
+    if off.any():
+        i = int(np.flatnonzero(off)[0])
         raise ImucalError(f"{path}: line {i + 2}: quaternion norm {norm[i]:.4g}, expected 1")
     return t, q / norm[:, None]
 
