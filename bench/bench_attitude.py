@@ -25,6 +25,12 @@ after 10 s, and the axes of the final estimate (``fuse --json``'s ``gyro_bias.fi
 ``final_sigma``), whose |error| ≤ 2σ. BROAD's truth (the median of gyro − optical rate over the
 trial) is itself uncertain by 0.1–1.5 mrad/s (its gyro counts 1.065 mrad/s steps; the median,
 the trimmed mean and the still start's mean differ by that), more than the σ after a rest.
+The same two figures for the smoother: its floor is :func:`smooth` itself with the true bias as
+its offline bias trajectory (the zero-phase integration that gives its heading, and its blend),
+its coverage from its bias σ over time (``fuse --json``'s ``gyro_bias`` for the smoother). The
+targets keep the strict "yaw ≤ VQF's yaw"; a separate floor-adjusted count beside it takes
+yaw ≤ max(VQF's yaw, the method's own true-bias floor). A floor is the method's with the true
+bias, not a bound on other methods: VQF can lie below it.
 
     python bench/bench_attitude.py --only sim --no-ahrs --seeds 6,7,8,9,10,11   # held out
 """
@@ -35,6 +41,7 @@ import argparse
 import glob
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.io as sio
@@ -196,9 +203,9 @@ def _right_or_abstains(r, t: np.ndarray, truth: np.ndarray) -> bool | None:
 
 
 def _coverage(r, t: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
-    """The quaternion filter's σ against its error: the fraction of the samples × axes after
-    the first 10 s with |error| ≤ 2σ, and the axes of the final estimate (fuse --json's
-    gyro_bias.final and final_sigma) within 2σ."""
+    """A method's bias σ against its error (the quaternion filter's, the smoother's): the
+    fraction of the samples × axes after the first 10 s with |error| ≤ 2σ, and the axes of the
+    final estimate (fuse --json's gyro_bias.final and final_sigma) within 2σ."""
     sel = t > t[0] + 10.0
     e = np.abs(np.asarray(r.bias)[sel] - truth[sel])
     sg = np.asarray(r.bias_sigma)[sel]
@@ -225,9 +232,31 @@ def _oracle_yaw_deg(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray) -> f
     return _yaw_drift_deg(r.q, q_true)
 
 
+def _oracle_smoother_yaw_deg(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray) -> float:
+    """The smoother's yaw drift given the simulator's true bias: :func:`smooth` itself (its
+    zero-phase integration, blend weight, forward–backward passes and vertical turn, default
+    settings, on the same gyro the quaternion floor uses) with its offline bias trajectory
+    replaced by the truth (σ 0: the blend weight then counts no bias error) — the turns it
+    leaves out still its own. The smoother's floor, as :func:`_oracle_yaw_deg` is the
+    quaternion filter's."""
+    from unittest import mock
+
+    from imucal.algo.attitude import smoother as sm
+
+    own = sm._offline_bias
+
+    def true_bias(gyro, accel, t, rate_hz, s, temp):
+        _, _, turns, scale = own(gyro, accel, t, rate_hz, s, temp)
+        return truth_bias, np.zeros_like(truth_bias), turns, scale
+
+    with mock.patch.object(sm, "_offline_bias", true_bias):
+        q, _ = sm.smooth(d.gyro, d.accel, d.t, d.rate_hz, temp=d.temp)
+    return _yaw_drift_deg(q, q_true)
+
+
 def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
          oracle: bool = False) -> dict:
-    row = {}
+    row: dict[str, Any] = {}
     for m in COMPARED:
         t0 = time.perf_counter()
         r = fuse(d, fuse_settings(m))
@@ -238,7 +267,10 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
         if m == "quaternion":
             row["coverage"] = _coverage(r, d.t, truth_bias)
             row["yaw_sigma"] = _yaw_sigma_deg(r, d.t)
+        if m == "smoother":
+            row["coverage_s"] = _coverage(r, d.t, truth_bias)
     row["oracle"] = _oracle_yaw_deg(d, q_true, truth_bias) if oracle else None
+    row["oracle_s"] = _oracle_smoother_yaw_deg(d, q_true, truth_bias) if oracle else None
     return row
 
 
@@ -275,6 +307,13 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
               f"VQF {w[3]:.2f}°, smoother {w[4]:.2f}° vs offline {w[5]:.2f}°")
     print("  met in " + ", ".join(f"{sum(c[1][i] for c in checks)}/{len(checks)}" for i in
                                   range(len(checks[0][1]))) + " cases")
+    if rows[0][1]["oracle"] is not None:
+        fq = sum(row["quaternion"][1] <= max(row["vqf"][1], row["oracle"]) for _, row in rows)
+        fs = sum(row["smoother"][1] <= max(row["vqf-offline"][1], row["oracle_s"])
+                 for _, row in rows)
+        print(f"  floor-adjusted yaw (NOT the strict yaw targets above, which stand): yaw ≤ "
+              f"max(VQF's yaw, the method's own yaw with the true bias) — quaternion vs VQF "
+              f"{fq}/{len(rows)}, smoother vs offline VQF {fs}/{len(rows)} cases")
     print("quaternion filter per case: yaw drift against VQF's"
           + (" and the same filter's with the true bias (the floor a bias estimate is judged "
              "against)" if rows[0][1]["oracle"] is not None else "")
@@ -288,6 +327,20 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
               f"{orc}, 1σ from the bias σ {row['yaw_sigma']:6.2f}°; within 2σ: "
               f"{100 * cov:5.1f} % of samples, final {end}/3 axes")
     covs = [row["coverage"] for _, row in rows]
+    print(f"  coverage: {100 * np.mean([c[0] for c in covs]):.1f} % of samples, final estimate "
+          f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
+    print("smoother per case: yaw drift against offline VQF's"
+          + (" and the smoother's with the true bias (its floor: smooth() with the truth as "
+             "its offline bias trajectory)" if rows[0][1]["oracle_s"] is not None else "")
+          + "; its bias σ against its error (samples × axes after 10 s within 2σ; axes of the "
+          "final estimate, fuse --json's final and final_sigma, within 2σ)")
+    for name, row in rows:
+        cov, end = row["coverage_s"]
+        orc = f", true-bias {row['oracle_s']:6.2f}°" if row["oracle_s"] is not None else ""
+        print(f"  {name[:28]:28s} yaw {row['smoother'][1]:6.2f}° vs offline VQF "
+              f"{row['vqf-offline'][1]:6.2f}°{orc}; within 2σ: {100 * cov:5.1f} % of samples, "
+              f"final {end}/3 axes")
+    covs = [row["coverage_s"] for _, row in rows]
     print(f"  coverage: {100 * np.mean([c[0] for c in covs]):.1f} % of samples, final estimate "
           f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
     speeds = {m: np.mean([row[m][3] for _, row in rows]) for m in COMPARED}
@@ -327,6 +380,7 @@ def simulated(seeds: list[int]) -> None:
             p = Path(tmp) / "s.mcap"
             simulate(st).write(p)
             d, truth = calibrated_with_truth(p)
+            assert d.truth_q is not None  # the simulator's recordings carry it
             rows.append((name, _row(d, d.truth_q, truth, oracle=True)))
     _print_rows("simulated flights (calibrated, gyro bias 0.3 deg/s off): inclination RMSE, "
                 "yaw drift, bias error", rows)
