@@ -213,6 +213,51 @@ def test_compiled_kernels_equal_numpy():
     assert np.array_equal(rest_mask(g, a, 100.0), rest_mask_reference(g, a, 100.0))
 
 
+def test_still_detection_numpy_equals_the_compiled_kernels():
+    """quasi_static's numpy path (report -o x.csv without numba or scipy, issue 19 item 1): the
+    running mean equals scipy's uniform_filter1d to the bit, the steady and rest booleans equal
+    the compiled kernels', across block boundaries (BLOCK_ROWS) and windows longer than the
+    recording; quasi_static gives the same samples with numba loaded and without."""
+    from scipy.ndimage import uniform_filter1d
+
+    from imucal.algo.attitude import offline_bias as ob
+    from imucal.analysis import fuse as fz
+
+    rng = np.random.default_rng(5)
+    n = 2 * ob.BLOCK_ROWS + 777
+    g = rng.normal(0, 0.02, (n, 3))
+    a = np.array([0.3, -0.2, 9.8]) + rng.normal(0, 0.08, (n, 3))
+    for s0 in (3000, 70000, 100000):  # moves, one across a block boundary
+        g[s0:s0 + 3000] += rng.normal(0, 0.3, (3000, 3))
+        a[s0 + 3500:s0 + 3600] += rng.normal(0, 2.0, 3)
+    for x, thr in ((g, math.radians(5.0)), (a, 0.5), (a, 0.1)):
+        for rows, w in ((n, 5), (n, 1), (40, 100), (1, 3), (2, 2)):
+            xs = x[:rows]
+            f = uniform_filter1d(xs, w, axis=0, mode="nearest")
+            assert np.array_equal(ob.running_mean_nearest(xs, w), f)
+            steady = ob.steady_samples(f, 100.0, 0.5, thr)
+            assert np.array_equal(ob.steady_samples_numpy(xs, 100.0, 0.5, thr, w), steady)
+            assert np.array_equal(ob.steady_samples_numpy(f, 100.0, 0.5, thr), steady)
+            assert np.array_equal(ob.rest_from_steady_numpy(steady, 100.0, 0.5),
+                                  ob.rest_from_steady(steady, 100.0, 0.5))
+    import sys
+
+    import numba
+
+    from imucal.io.imu_data import ImuData
+
+    data = ImuData(t=np.arange(n) / 100.0, accel=a, gyro=g, temp=None, rate_hz=100.0,
+                   source="test", name="test")
+    compiled = fz.quasi_static(data, 1.0)  # numba loaded: the kernels
+    assert 0.5 < compiled.mean() < 0.95, compiled.mean()
+    sys.modules.pop("numba")
+    try:
+        plain = fz.quasi_static(data, 1.0)  # the numpy path
+    finally:
+        sys.modules["numba"] = numba
+    assert np.array_equal(plain, compiled)
+
+
 def test_reference_free_sweep_without_truth(tmp_path, sim_dir):
     """A recording without ground truth (a CSV): the complementary gain gets the held-out
     score, and the gain it picks is close to the one truth would pick."""

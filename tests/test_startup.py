@@ -171,6 +171,28 @@ def test_export_without_numba(tmp_path):
     assert (tmp_path / "b.csv").read_bytes() == first.read_bytes()  # the CSV read back
 
 
+def test_report_csv_of_a_still_recording_without_numba_or_scipy(tmp_path):
+    """report -o x.csv of a still recording (its still detection and the calibration decision
+    by numpy, analysis/fuse.quasi_static) loads neither numba, llvmlite nor scipy (issue 19
+    item 1: ≈ 170 MB and ≈ 1 s of imports); its bytes are those of the compiled path's
+    (IMUCAL_JIT=always loads numba before the detection)."""
+    code = ("import sys, os\nif os.environ.get('IMUCAL_JIT'):\n    import numba\n"
+            "from imucal.cli import main\nsys.argv = ['imucal', *sys.argv[1:]]\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('numba', 'llvmlite', 'scipy', 'pandas') if m in "
+            "sys.modules), file=sys.stderr)")
+    still = ROOT / "sample_logs" / "static.mcap"
+    outs = []
+    for env, loads in (({}, "[]"), ({"IMUCAL_JIT": "always"}, "['llvmlite', 'numba', 'scipy']")):
+        out = tmp_path / f"r{len(outs)}.csv"
+        proc = subprocess.run([sys.executable, "-c", code, "report", str(still), "-o", str(out)],
+                              capture_output=True, text=True, timeout=300, check=True,
+                              env={**os.environ, **env})
+        assert proc.stderr.strip().splitlines()[-1] == loads, proc.stderr
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1] and outs[0].startswith(b"t,ax,ay,az,gx,gy,gz")
+
+
 _WARMUP_COVERAGE = """
 import importlib, json, sys
 from pathlib import Path

@@ -4,6 +4,7 @@ methods, its accuracy against ground truth, and the in-flight gyro drift."""
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field, replace
 from typing import Any, cast
 
@@ -24,7 +25,9 @@ from imucal.algo.attitude.offline_bias import (
     first_rest,
     initial_bias,
     rest_from_steady,
+    rest_from_steady_numpy,
     steady_samples,
+    steady_samples_numpy,
     still_start,
 )
 from imucal.algo.attitude.quaternion_filter import (
@@ -734,18 +737,24 @@ def quasi_static(data: ImuData, min_s: float = 0.5) -> np.ndarray:
     """Samples where the sensor is quasi-static (rest detector over 0.5 s windows: gyro within
     5 deg/s and accelerometer within 0.5 m/s² of the window means, both first averaged over
     50 ms so that motor vibration does not count as motion), in runs of ≥ ``min_s``."""
-    from scipy.ndimage import uniform_filter1d
-
     w = max(1, int(round(0.05 * data.rate_hz)))
-    # = rest_mask(averaged gyro, averaged accel, …), one sensor's average at a time: one
-    # N×3 copy at the peak instead of two (issue 19 item 5)
-    f = uniform_filter1d(data.gyro, w, axis=0, mode="nearest")
-    steady = steady_samples(f, data.rate_hz, 0.5, math.radians(5.0))
-    del f
-    f = uniform_filter1d(data.accel, w, axis=0, mode="nearest")
-    steady &= steady_samples(f, data.rate_hz, 0.5, 0.5)
-    del f
-    ok = rest_from_steady(steady, data.rate_hz, 0.5)
+    if "numba" in sys.modules:  # the compiled kernels: numba's import already paid
+        from scipy.ndimage import uniform_filter1d
+
+        # = rest_mask(averaged gyro, averaged accel, …), one sensor's average at a time: one
+        # N×3 copy at the peak instead of two (issue 19 item 5)
+        f = uniform_filter1d(data.gyro, w, axis=0, mode="nearest")
+        steady = steady_samples(f, data.rate_hz, 0.5, math.radians(5.0))
+        del f
+        f = uniform_filter1d(data.accel, w, axis=0, mode="nearest")
+        steady &= steady_samples(f, data.rate_hz, 0.5, 0.5)
+        del f
+        ok = rest_from_steady(steady, data.rate_hz, 0.5)
+    else:  # the same booleans vectorised, without numba or scipy (≈ 170 MB and 1 s of imports
+        # for ``report -o x.csv``, issue 19 items 1 and 3; tests/test_attitude.py)
+        steady = steady_samples_numpy(data.gyro, data.rate_hz, 0.5, math.radians(5.0), w)
+        steady &= steady_samples_numpy(data.accel, data.rate_hz, 0.5, 0.5, w)
+        ok = rest_from_steady_numpy(steady, data.rate_hz, 0.5)
     del steady
     m = max(1, int(round(min_s * data.rate_hz)))
     d = np.zeros(data.n + 1, np.int8)  # diff of [0, ok, 0]: the runs' starts (+1) and ends

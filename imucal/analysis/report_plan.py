@@ -55,13 +55,9 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
     attitude, and the calibration that decides whether the attitude is computed — not drift,
     the temperature model or the sweep, which only the HTML and the summary show (issue 19
     item 1: a still hour's Allan deviation was most of the CSV's time and memory)."""
-    from imucal.analysis.drift import drift
-    from imucal.analysis.fuse import (
-        fuse,
-        inclination_rmse_deg,
-        quasi_static,
-        sweep,
-    )
+    # drift (numba's Allan kernels) and the sweep imported where they run: ``report -o x.csv``
+    # of a still recording loads neither numba nor scipy (issue 19 items 1 and 3)
+    from imucal.analysis.fuse import fuse, inclination_rmse_deg, quasi_static
     from imucal.analysis.fuse_settings import DEFAULT_FUSE, fuse_settings
     from imucal.io.calibration_file import apply_calibration
 
@@ -76,6 +72,8 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
         step("calibrating")
         content.calibration, content.calibration_note = try_calibrate(raw)
     if still >= 0.97 and raw.n >= 1000 and not table_only:
+        from imucal.analysis.drift import drift
+
         step("drift and Allan deviation")
         try:
             content.drift = drift(data)
@@ -94,6 +92,8 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
                               else None))
     if content.fused and q_true is not None and not table_only and content.fused[0][0].method in (
             "complementary", "compensation", "quaternion"):
+        from imucal.analysis.fuse import sweep
+
         step("gain sweep")
         content.sweep = sweep(data, content.fused[0][0].method, None, q_true)
     return content

@@ -91,6 +91,87 @@ def rest_from_steady(steady: np.ndarray, rate_hz: float, window_s: float) -> np.
     return out
 
 
+BLOCK_ROWS = 1 << 16
+"""Rows per block of the vectorised twins below (their temporaries a few MB, not N-sized)."""
+
+
+def _windows(k0: int, k1: int, n: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """[lo, hi) of :func:`_window` for the samples k0 … k1 − 1, vectorised."""
+    lo = np.clip(np.arange(k0, k1) - w // 2, 0, max(n - w, 0))
+    return lo, np.minimum(lo + w, n)
+
+
+def running_mean_nearest(x: np.ndarray, w: int) -> np.ndarray:
+    """``scipy.ndimage.uniform_filter1d(x, w, axis=0, mode="nearest")`` of an N×3 array to the
+    bit, in numpy: scipy keeps a running sum (the first window's added in order, then each
+    next the last plus entering − leaving) and divides it by w, and that running sum is a
+    cumulative sum of those steps, which ``np.cumsum`` adds in the same order; a block at a
+    time, the sum carried (tests/test_attitude.py holds it to scipy's)."""
+    x = np.asarray(x, float)
+    n = len(x)
+    out = np.empty((n, x.shape[1]))
+    if n == 0:
+        return out
+    w = max(1, int(w))
+    left = w // 2  # the samples of the extended line before x[0] (x[0] repeated), as scipy's
+
+    def ext(i0: int, i1: int) -> np.ndarray:  # the extended line's rows i0 … i1 − 1
+        return x[np.clip(np.arange(i0, i1) - left, 0, n - 1)]
+
+    total = np.add.accumulate(ext(0, w), axis=0)[-1]
+    out[0] = total / w
+    for k0 in range(1, n, BLOCK_ROWS):
+        k1 = min(n, k0 + BLOCK_ROWS)
+        steps = np.empty((k1 - k0 + 1, x.shape[1]))
+        steps[0] = total
+        np.subtract(ext(k0 - 1 + w, k1 - 1 + w), ext(k0 - 1, k1 - 1), out=steps[1:])
+        np.cumsum(steps, axis=0, out=steps)
+        total = steps[-1].copy()
+        np.divide(steps[1:], w, out=out[k0:k1])
+    return out
+
+
+def steady_samples_numpy(x: np.ndarray, rate_hz: float, window_s: float, threshold: float,
+                         smooth_w: int = 0) -> np.ndarray:
+    """:func:`steady_samples` vectorised (no numba): the same prefix sums (``np.cumsum`` adds
+    in order as the kernel's running accumulators), the same squared distances summed over
+    the axes in order, so the same booleans (tests/test_attitude.py). ``smooth_w``: of each
+    column first averaged over that many samples (:func:`running_mean_nearest`), = this of the
+    averaged array. One column (averaged), its prefix sums and the squared distances at a
+    time: 24 bytes per sample besides the result."""
+    w = max(3, int(round(window_s * rate_hz)))
+    x = np.asarray(x, float)
+    n = len(x)
+    d = np.zeros(n)
+    c = np.zeros(n + 1)
+    for j in range(x.shape[1]):
+        col = running_mean_nearest(x[:, j:j + 1], smooth_w)[:, 0] if smooth_w else x[:, j]
+        np.cumsum(col, out=c[1:])
+        for k0 in range(0, n, BLOCK_ROWS):
+            k1 = min(n, k0 + BLOCK_ROWS)
+            lo, hi = _windows(k0, k1, n, w)
+            e = col[k0:k1] - (c[hi] - c[lo]) / (hi - lo)
+            d[k0:k1] += e * e
+        del col
+    del c
+    return d < float(threshold) * float(threshold)
+
+
+def rest_from_steady_numpy(steady: np.ndarray, rate_hz: float, window_s: float) -> np.ndarray:
+    """:func:`rest_from_steady` vectorised (no numba): counts of steady samples by prefix
+    sums (exact integers)."""
+    w = max(3, int(round(window_s * rate_hz)))
+    n = len(steady)
+    c = np.zeros(n + 1, np.int64 if n >= 2**31 - 1 else np.int32)
+    np.cumsum(steady, out=c[1:])
+    out = np.empty(n, np.bool_)
+    for k0 in range(0, n, BLOCK_ROWS):
+        k1 = min(n, k0 + BLOCK_ROWS)
+        lo, hi = _windows(k0, k1, n, w)
+        out[k0:k1] = c[hi] - c[lo] == hi - lo
+    return out
+
+
 def rest_mask(gyro: np.ndarray, accel: np.ndarray, rate_hz: float, window_s: float = 1.5,
               gyro_dps: float = 2.0, acc: float = 0.5) -> np.ndarray:
     """True where the sensor is still: within a centred window, no gyro sample deviates from
