@@ -200,3 +200,46 @@ def test_report_carries_fuse_and_sweep_caveats(tmp_path):
     sw = [r for r in rows if r["table"] == "sweep"]
     assert sw and all(small in r["note"] and "grid's first" in r["note"] for r in sw)
     assert not any(r["note"] for r in rows if r["table"] not in ("attitude", "sweep"))
+
+
+def test_still_table_from_counts_is_the_whole_analysis_table(tmp_path, sim_dir, monkeypatch,
+                                                              flight_session):
+    """report -o x.csv of a still session is written a block at a time from its counts
+    (commands/report._still_table_of_counts, issue 19 item 1): the bytes of the table of the
+    whole analysis (analyse(table_only=True) of the loaded data), uncalibrated, with a
+    calibration, and with a temperature model applied per sample; a session that moves goes
+    the whole way (its attitude), and reads the file once."""
+    from conftest import make_session
+
+    import imucal.report.session_report as sr
+    from imucal.analysis.report_plan import analyse
+    from imucal.io.calibration_file import read_calibration
+    from imucal.io.load import load_imu
+
+    warm = make_session(sim_dir, "warm_report", scenario="warm-up", seed=4, duration_s=300.0)
+    tcal = tmp_path / "t.json"
+    run_here("tempcal", warm, "-o", tcal)
+    cal = tmp_path / "c.json"
+    cal.write_text(json.dumps({
+        "format": "imucal-calibration/1", "model": "corrected = matrix @ (measured - bias)",
+        "gravity": 9.81, "accel": {"bias": [0.2, -0.3, 0.5], "matrix": [
+            [1.01, 0.0, 0.0], [0.004, 0.99, 0.0], [-0.003, 0.002, 1.02]]},
+        "gyro": {"bias": [0.01, -0.02, 0.03], "matrix": [
+            [0.98, 0.01, -0.02], [0.005, 1.01, 0.0], [0.0, -0.01, 1.0]]}}))
+    streamed = []
+    monkeypatch.setattr(sr, "write_csv_of_counts",
+                        lambda *a, _w=sr.write_csv_of_counts: streamed.append(1) or _w(*a))
+    for session, still in ((warm, True), (ROOT / "sample_logs" / "static.mcap", True),
+                           (flight_session, False)):
+        raw = load_imu(session)
+        for c in (None, cal, tcal):
+            out, expected = tmp_path / "r.csv", tmp_path / "whole.csv"
+            out.unlink(missing_ok=True)
+            before = len(streamed)
+            run_here("report", session, "-o", out, *(["--calibration", c] if c else []))
+            assert len(streamed) - before == int(still), (session, c)
+            content = analyse(raw, calibration=read_calibration(c) if c else None,
+                              table_only=True)
+            assert bool(content.fused) == (not still)
+            sr.write_csv(expected, content)
+            assert out.read_bytes() == expected.read_bytes(), (session, c)

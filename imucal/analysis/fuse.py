@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, cast
 
@@ -737,32 +738,50 @@ def quasi_static(data: ImuData, min_s: float = 0.5) -> np.ndarray:
     """Samples where the sensor is quasi-static (rest detector over 0.5 s windows: gyro within
     5 deg/s and accelerometer within 0.5 m/s² of the window means, both first averaged over
     50 ms so that motor vibration does not count as motion), in runs of ≥ ``min_s``."""
-    w = max(1, int(round(0.05 * data.rate_hz)))
-    if "numba" in sys.modules:  # the compiled kernels: numba's import already paid
-        from scipy.ndimage import uniform_filter1d
+    if "numba" not in sys.modules:  # the same booleans vectorised, without numba or scipy
+        return quasi_static_columns(lambda s, j: getattr(data, s)[:, j], data.n, data.rate_hz,
+                                    min_s)
+    from scipy.ndimage import uniform_filter1d  # the compiled kernels: numba already loaded
 
-        # = rest_mask(averaged gyro, averaged accel, …), one sensor's average at a time: one
-        # N×3 copy at the peak instead of two (issue 19 item 5)
-        f = uniform_filter1d(data.gyro, w, axis=0, mode="nearest")
-        steady = steady_samples(f, data.rate_hz, 0.5, math.radians(5.0))
-        del f
-        f = uniform_filter1d(data.accel, w, axis=0, mode="nearest")
-        steady &= steady_samples(f, data.rate_hz, 0.5, 0.5)
-        del f
-        ok = rest_from_steady(steady, data.rate_hz, 0.5)
-    else:  # the same booleans vectorised, without numba or scipy (≈ 170 MB and 1 s of imports
-        # for ``report -o x.csv``, issue 19 items 1 and 3; tests/test_attitude.py)
-        steady = steady_samples_numpy(data.gyro, data.rate_hz, 0.5, math.radians(5.0), w)
-        steady &= steady_samples_numpy(data.accel, data.rate_hz, 0.5, 0.5, w)
-        ok = rest_from_steady_numpy(steady, data.rate_hz, 0.5)
+    w = max(1, int(round(0.05 * data.rate_hz)))
+    # = rest_mask(averaged gyro, averaged accel, …), one sensor's average at a time: one
+    # N×3 copy at the peak instead of two (issue 19 item 5)
+    f = uniform_filter1d(data.gyro, w, axis=0, mode="nearest")
+    steady = steady_samples(f, data.rate_hz, 0.5, math.radians(5.0))
+    del f
+    f = uniform_filter1d(data.accel, w, axis=0, mode="nearest")
+    steady &= steady_samples(f, data.rate_hz, 0.5, 0.5)
+    del f
+    ok = rest_from_steady(steady, data.rate_hz, 0.5)
     del steady
-    m = max(1, int(round(min_s * data.rate_hz)))
-    d = np.zeros(data.n + 1, np.int8)  # diff of [0, ok, 0]: the runs' starts (+1) and ends
-    if data.n:  # (−1), one byte per sample instead of three int64 arrays (issue 19 item 5)
+    return _long_runs(ok, data.rate_hz, min_s)
+
+
+def quasi_static_columns(column: Callable[[str, int], np.ndarray], n: int, rate_hz: float,
+                         min_s: float = 0.5) -> np.ndarray:
+    """:func:`quasi_static` by numpy (no numba or scipy: ≈ 170 MB and 1 s of imports for
+    ``report -o x.csv``, issue 19 items 1 and 3; the same booleans, tests/test_attitude.py),
+    of the columns ``column("gyro" | "accel", axis)`` (N float64 each) given one at a time:
+    a session's counts converted a column at a time, 24 bytes per sample at the peak."""
+    w = max(1, int(round(0.05 * rate_hz)))
+    steady = steady_samples_numpy(lambda j: column("gyro", j), rate_hz, 0.5, math.radians(5.0),
+                                  w)
+    steady &= steady_samples_numpy(lambda j: column("accel", j), rate_hz, 0.5, 0.5, w)
+    ok = rest_from_steady_numpy(steady, rate_hz, 0.5)
+    del steady
+    return _long_runs(ok, rate_hz, min_s)
+
+
+def _long_runs(ok: np.ndarray, rate_hz: float, min_s: float) -> np.ndarray:
+    """``ok`` in its runs of at least ``min_s``."""
+    n = len(ok)
+    m = max(1, int(round(min_s * rate_hz)))
+    d = np.zeros(n + 1, np.int8)  # diff of [0, ok, 0]: the runs' starts (+1) and ends
+    if n:  # (−1), one byte per sample instead of three int64 arrays (issue 19 item 5)
         d[0] = ok[0]
-        np.subtract(ok[1:], ok[:-1], out=d[1:data.n], dtype=np.int8)
-        d[data.n] = -int(ok[-1])
-    out = np.zeros(data.n, bool)
+        np.subtract(ok[1:], ok[:-1], out=d[1:n], dtype=np.int8)
+        d[n] = -int(ok[-1])
+    out = np.zeros(n, bool)
     for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
         if e0 - s0 >= m:
             out[s0:e0] = True

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from imucal.analysis.tempcal import TempcalResult
     from imucal.io.calibration_file import Calibration
     from imucal.io.imu_data import ImuData
+    from imucal.io.load import SessionCounts
 
 
 @dataclass
@@ -41,6 +42,11 @@ class ReportContent:
     sweep: SweepResult | None = None
     tempcal: TempcalResult | None = None
     """The temperature model of a still recording through ≥ 10 °C (imucal.analysis.tempcal)."""
+
+
+STILL_FRACTION = 0.97
+"""A recording quasi-static (:func:`imucal.analysis.fuse.quasi_static`, runs of ≥ 1 s) for at
+least this fraction of its samples is still: drift and noise, no attitude."""
 
 
 def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration | None = None,
@@ -68,10 +74,12 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
     data = apply_calibration(raw, calibration) if calibration is not None else raw
     content = ReportContent(data=data, raw=raw, info=info, q_true=q_true)
     still = float(quasi_static(raw, min_s=1.0).mean()) if raw.n > 10 else 0.0
-    if raw.poses or 0.2 < still < 0.97:
+    if (raw.poses or 0.2 < still < STILL_FRACTION) and not (table_only and
+                                                             still >= STILL_FRACTION):
+        # (not for a still recording's table: it shows no attitude whatever the calibration)
         step("calibrating")
         content.calibration, content.calibration_note = try_calibrate(raw)
-    if still >= 0.97 and raw.n >= 1000 and not table_only:
+    if still >= STILL_FRACTION and raw.n >= 1000 and not table_only:
         from imucal.analysis.drift import drift
 
         step("drift and Allan deviation")
@@ -81,7 +89,7 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
             content.drift = None  # e.g. a flight log whose gaps leave no whole window
         step("temperature model")
         content.tempcal = try_tempcal(raw)
-    moving = still < 0.97 and content.calibration is None
+    moving = still < STILL_FRACTION and content.calibration is None
     if attitude is not None:
         content.fused.append((attitude, inclination_rmse_deg(attitude.q, q_true)
                               if q_true is not None else None))
@@ -97,6 +105,26 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
         step("gain sweep")
         content.sweep = sweep(data, content.fused[0][0].method, None, q_true)
     return content
+
+
+def still_fraction_of_counts(counts: SessionCounts) -> float:
+    """The fraction :func:`analyse` decides by (``quasi_static(data, min_s=1.0).mean()``) of a
+    session's data, from its counts a column at a time (the same values: each is its count's
+    times the sensitivity, as :func:`imucal.io.imu_data.sample_values`), without the N×7
+    float arrays (``report -o x.csv``, issue 19 item 1)."""
+    from imucal.analysis.fuse import quasi_static_columns
+
+    n = len(counts.t)
+    if n <= 10:
+        return 0.0
+    cfg = counts.config
+    first = {"accel": (0, cfg.accel_scale), "gyro": (4, cfg.gyro_scale)}
+
+    def column(sensor: str, axis: int) -> np.ndarray:
+        k, scale = first[sensor]
+        return counts.raw[:, k + axis] * scale
+
+    return float(quasi_static_columns(column, n, counts.rate_hz, 1.0).mean())
 
 
 def try_calibrate(data: ImuData, settings: CalibrationSettings | None = None,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.markup import escape
@@ -26,6 +26,9 @@ from imucal.commands.common import (
     console,
 )
 from imucal.errors import ImucalError
+
+if TYPE_CHECKING:
+    from imucal.io.imu_data import ImuData
 
 
 def report_cmd(
@@ -82,8 +85,21 @@ def report_cmd(
     check_outputs({"-o": output, "--summary": summary},
                   [session, calibration, attitude, reference],
                   writes={"-o": SAMPLES_CSV} if suffix == ".csv" else {})
-    raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
-                                          gyro_range, imu=imu, topic=topic)  # decoded once
+    written, loaded = False, None
+    if suffix == ".csv" and summary is None and attitude is None and method is None and \
+            reference is None:
+        written, loaded = _still_table_of_counts(session, output, calibration, imu, topic)
+        if written:
+            return
+    if loaded is not None:  # a session that moves, decoded from what was read (its table
+        raw, decoded = loaded, None  # needs no session summary)
+        from imucal.commands.common import warn
+
+        for note in raw.load_warnings:
+            warn(note)
+    else:
+        raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
+                                              gyro_range, imu=imu, topic=topic)  # decoded once
     cal = read_calibration(calibration) if calibration is not None else None
     if cal is not None:
         from imucal.commands.common import warn
@@ -119,6 +135,51 @@ def report_cmd(
                   + (f" and {escape(str(summary))}" if summary else ""))
     if content.calibration_note and content.calibration is None and raw.poses:
         console.print(f"  note: no calibration section: {escape(content.calibration_note)}")
+
+
+def _still_table_of_counts(session: Path, output: Path, calibration: Path | None,
+                           imu: int | None, topic: str | None) -> tuple[bool, ImuData | None]:
+    """``report -o x.csv`` of a still session (its table: the samples only, as
+    analyse(table_only=True) decides) written a block at a time from the counts, never the
+    whole recording as float arrays (issue 19 item 1; the bytes of the whole analysis' table,
+    tests/test_report.py): (True, None). Nothing printed or written when the table needs the
+    whole analysis: a recording that moves (its attitude): (False, its data, decoded from what
+    was read); a flight log, bag or CSV: (False, None)."""
+    from imucal.analysis.report_plan import STILL_FRACTION, still_fraction_of_counts
+    from imucal.commands.common import warn
+    from imucal.io.calibration_file import read_calibration, temperature_warning_of
+    from imucal.io.imu_data import temperature_values
+    from imucal.io.load import load_session_counts, session_data
+    from imucal.io.output import atomic_output
+    from imucal.logs.common import SourceSelection
+    from imucal.report.session_report import write_csv_of_counts
+
+    counts = load_session_counts(session, SourceSelection(imu=imu, topic=topic),
+                                 keep_session=True)
+    if counts is None:
+        return False, None
+    if still_fraction_of_counts(counts) < STILL_FRACTION:
+        return False, session_data(counts)
+    from dataclasses import replace
+
+    counts = replace(counts, session=None)  # the counter and times, before the table
+    from imucal._memory import release
+
+    release()
+    for note in counts.warnings:
+        warn(note)
+    if calibration is not None:
+        cal = read_calibration(calibration)
+        temp = temperature_values(counts.raw) if counts.temperature else None
+        if w := temperature_warning_of(temp, session.name, cal):
+            warn(w)
+        del temp
+    else:
+        cal = None
+    with atomic_output(output) as tmp:
+        write_csv_of_counts(tmp, counts, cal)
+    console.print(f"[green]wrote[/] {escape(str(output))}")
+    return True, None
 
 
 DEMO_MARKER = ".imucal-demo"

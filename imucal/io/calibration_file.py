@@ -396,14 +396,20 @@ def _non_finite(obj: Any, where: str = "") -> str | None:
 
 def temperature_warning(data: ImuData, cal: Calibration) -> str | None:
     """Why the temperature model cannot be applied as made for these samples, or None."""
+    return temperature_warning_of(data.temp, data.name, cal)
+
+
+def temperature_warning_of(temp: np.ndarray | None, name: str, cal: Calibration) -> str | None:
+    """:func:`temperature_warning` of the temperatures ``temp`` (None: no channel) of the input
+    ``name``."""
     tc = cal.temperature
     if tc is None:
         return None
-    if data.temp is None or not np.any(np.isfinite(data.temp)):
-        return (f"{data.name or 'the input'} has no temperature channel: the calibration's "
+    if temp is None or not np.any(np.isfinite(temp)):
+        return (f"{name or 'the input'} has no temperature channel: the calibration's "
                 "temperature model is not applied (static part only)")
     lo, hi = tc.valid_range_c
-    t = data.temp[np.isfinite(data.temp)]
+    t = temp[np.isfinite(temp)]
     out = np.count_nonzero((t < lo) | (t > hi))
     if out:
         return (f"{out / t.size:.0%} of the samples ({float(t.min()):.1f} … {float(t.max()):.1f} "

@@ -215,10 +215,15 @@ def sample_values(raw: np.ndarray, cfg: SensorConfig
     (``imucal export`` converts a block at a time)."""
     accel = raw[:, 0:3] * cfg.accel_scale
     gyro = raw[:, 4:7] * cfg.gyro_scale
+    return accel, gyro, temperature_values(raw)
+
+
+def temperature_values(raw: np.ndarray) -> np.ndarray:
+    """The temperatures (°C, N) of :func:`sample_values`, alone."""
     temp = raw[:, 3].astype(np.float64)  # in place: no second N-sample temporary
     temp /= mpu6050.TEMP_SENSITIVITY
     temp += mpu6050.TEMP_OFFSET_C  # = mpu6050.temperature_c, the same operations
-    return accel, gyro, temp
+    return temp
 
 
 def _unwrap_like(truth_counter: np.ndarray, counter: np.ndarray) -> np.ndarray:

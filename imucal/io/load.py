@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -134,14 +135,20 @@ class SessionCounts:
     """False for a session imported from a log without temperature (no temp column)."""
     warnings: list[str]
     """As :func:`load_imu_and_session` gives them in ``load_warnings``."""
+    rate_hz: float = 0.0
+    """The sample rate :func:`from_session` gives (the time base's, else the configured)."""
+    session: Session | None = None
+    """The session itself, when asked to keep it (:func:`session_data`)."""
 
 
 def load_session_counts(path: str | Path, selection: SourceSelection | None = None,
-                        ) -> SessionCounts | None:
+                        keep_session: bool = False) -> SessionCounts | None:
     """A session's t and raw counts (None when ``path`` is a flight log, a bag or a CSV: read
     those with :func:`load_imu`), refused as :func:`load_imu` refuses it. Its peak is the
     session's arrays and the time base's fit, 40-60 B per sample, not the 150 of loading it
-    whole (issue 19 item 1)."""
+    whole (issue 19 item 1). ``keep_session``: the session kept beside them (its counter and
+    times, 16-24 B per sample more), so that :func:`session_data` decodes it without reading
+    the file again (``report -o x.csv`` of a recording that turns out to move)."""
     path = Path(path)
     if _input_kind(path, selection or DEFAULT_SELECTION) != "session":
         return None
@@ -152,10 +159,24 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     raw, config = session.raw, session.config
     temperature = session.metadata.get("imucal.import", {}).get("temperature") != "none"
     counter, device_time_us = session.unwrapped_counter(), session.device_time_us
+    kept = session if keep_session else None
     del session  # its other arrays (the raw counter, the host's times) before the fit
     release()
-    t = fit_timebase(counter, device_time_us).t
-    return SessionCounts(t, raw, config, temperature, found)
+    tb = fit_timebase(counter, device_time_us)
+    rate = 1.0 / tb.period_s if tb.period_s and math.isfinite(tb.period_s) else config.rate_hz
+    return SessionCounts(tb.t, raw, config, temperature, found, float(rate), kept)
+
+
+def session_data(counts: SessionCounts) -> ImuData:
+    """The data :func:`load_imu_and_session` gives (``truth=False``) of the session
+    :func:`load_session_counts` kept (``keep_session``)."""
+    session = counts.session
+    if session is None:
+        raise ValueError("load_session_counts(keep_session=True) keeps the session")
+    data = from_session(session)
+    data.notes.extend(counts.warnings)
+    data.load_warnings.extend(counts.warnings)
+    return data
 
 
 def no_samples_reason(session: Session, path: Path,

@@ -6,12 +6,17 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from imucal.analysis.report_plan import ReportContent
 from imucal.report import builder
 from imucal.report.html_report import Report
+
+if TYPE_CHECKING:
+    from imucal.io.calibration_file import Calibration
+    from imucal.io.load import SessionCounts
 
 
 def add_sections(report: Report, c: ReportContent, prefix: str = "") -> None:
@@ -59,6 +64,35 @@ def write_csv(path: str | Path, c: ReportContent) -> None:
     from imucal.io.csv_format import write_columns
 
     write_columns(path, csv_columns(c), blank=False)
+
+
+def write_csv_of_counts(path: str | Path, counts: SessionCounts,
+                        cal: Calibration | None = None) -> None:
+    """:func:`write_csv` of a still session's table (the samples, no attitude), a block at a
+    time from its counts: converted (:func:`imucal.io.imu_data.sample_values`) and calibrated
+    per block, the same bytes without the whole recording's float arrays (issue 19 item 1).
+    Uncalibrated, each value is its count's: the text of every count made once
+    (:func:`imucal.io.imu_csv.write_session_csv`, as ``imucal export``)."""
+    if cal is None:
+        from imucal.io.imu_csv import write_session_csv
+
+        write_session_csv(path, counts.t, counts.raw, counts.config, counts.temperature)
+        return
+    from imucal.io.csv_format import write_blocks
+    from imucal.io.imu_data import sample_values
+
+    names = ["t", "ax", "ay", "az", "gx", "gy", "gz"] + (["temp"] if counts.temperature else [])
+
+    def fill(s: int, e: int, block: np.ndarray) -> None:  # = apply_calibration's, per row
+        accel, gyro, temp = sample_values(counts.raw[s:e], counts.config)
+        model_temp = temp if cal.temperature is not None and counts.temperature else None
+        block[:, 0] = counts.t[s:e]
+        block[:, 1:4] = cal.apply_accel(accel, model_temp)
+        block[:, 4:7] = cal.apply_gyro(gyro, model_temp)
+        if counts.temperature:
+            block[:, 7] = temp
+
+    write_blocks(path, names, len(counts.t), fill, blank=False)
 
 
 def write_csv_reference(path: str | Path, c: ReportContent) -> None:

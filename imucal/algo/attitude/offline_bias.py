@@ -5,6 +5,7 @@ in time between rests and held before the first and after the last."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -131,21 +132,28 @@ def running_mean_nearest(x: np.ndarray, w: int) -> np.ndarray:
     return out
 
 
-def steady_samples_numpy(x: np.ndarray, rate_hz: float, window_s: float, threshold: float,
-                         smooth_w: int = 0) -> np.ndarray:
+def steady_samples_numpy(x: np.ndarray | Callable[[int], np.ndarray], rate_hz: float,
+                         window_s: float, threshold: float, smooth_w: int = 0) -> np.ndarray:
     """:func:`steady_samples` vectorised (no numba): the same prefix sums (``np.cumsum`` adds
     in order as the kernel's running accumulators), the same squared distances summed over
     the axes in order, so the same booleans (tests/test_attitude.py). ``smooth_w``: of each
     column first averaged over that many samples (:func:`running_mean_nearest`), = this of the
     averaged array. One column (averaged), its prefix sums and the squared distances at a
-    time: 24 bytes per sample besides the result."""
+    time: 24 bytes per sample besides the result. ``x`` may be a function of the axis (0-2)
+    giving its column (N float64): a session's counts converted one column at a time."""
     w = max(3, int(round(window_s * rate_hz)))
-    x = np.asarray(x, float)
-    n = len(x)
+    if callable(x):
+        column = x
+    else:
+        xa = np.asarray(x, float)
+        column = lambda j: xa[:, j]  # noqa: E731
+    n = len(column(0))
     d = np.zeros(n)
     c = np.zeros(n + 1)
-    for j in range(x.shape[1]):
-        col = running_mean_nearest(x[:, j:j + 1], smooth_w)[:, 0] if smooth_w else x[:, j]
+    for j in range(3):
+        col = column(j)
+        if smooth_w:
+            col = running_mean_nearest(col[:, None], smooth_w)[:, 0]
         np.cumsum(col, out=c[1:])
         for k0 in range(0, n, BLOCK_ROWS):
             k1 = min(n, k0 + BLOCK_ROWS)
