@@ -147,7 +147,7 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     those with :func:`load_imu`), refused as :func:`load_imu` refuses it. Its peak is the
     session's arrays and the time base's fit, 40-60 B per sample, not the 150 of loading it
     whole (issue 19 item 1). ``keep_session``: the session kept beside them (its counter and
-    times, 16-24 B per sample more), so that :func:`session_data` decodes it without reading
+    device times, 12 B per sample more), so that :func:`session_data` decodes it without reading
     the file again (``report -o x.csv`` of a recording that turns out to move)."""
     path = Path(path)
     if _input_kind(path, selection or DEFAULT_SELECTION) != "session":
@@ -159,7 +159,13 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     raw, config = session.raw, session.config
     temperature = session.metadata.get("imucal.import", {}).get("temperature") != "none"
     counter, device_time_us = session.unwrapped_counter(), session.device_time_us
-    kept = session if keep_session else None
+    kept = None
+    if keep_session:  # without the host's log times (8 B per sample): from_session reads none
+        from dataclasses import replace
+
+        import numpy as np
+
+        kept = replace(session, log_time_ns=np.empty(0, np.uint64))
     del session  # its other arrays (the raw counter, the host's times) before the fit
     release()
     tb = fit_timebase(counter, device_time_us)
