@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from _measure import DECODED, STRIP
+
 WORK = Path(__file__).resolve().parent / "_work"
 TIME_TARGET = 1.3
 MEMORY_TARGET = 1.5
@@ -40,22 +42,6 @@ cols = {"t": d.t, "ax": d.accel[:, 0], "ay": d.accel[:, 1], "az": d.accel[:, 2],
 if d.temp is not None:
     cols["temp"] = d.temp
 pc.write_csv(pa.table(cols), sys.argv[2])
-"""
-
-STRIP = """
-import sys
-from dataclasses import replace
-from imucal.session.reader import read_session
-from imucal.session.writer import write_session
-write_session(sys.argv[2], replace(read_session(sys.argv[1]), truth=None))
-"""
-
-DECODED = """
-import sys
-from imucal.io.load import load_imu
-d = load_imu(sys.argv[1])
-base = d.t.nbytes + d.accel.nbytes + d.gyro.nbytes + (d.temp.nbytes if d.temp is not None else 0)
-print(d.n, base, sum(a.nbytes for a in (d.truth_q, d.truth_omega) if a is not None))
 """
 
 

@@ -33,6 +33,8 @@ import sys
 import time
 from pathlib import Path
 
+from _measure import DECODED, STRIP
+
 from imucal.analysis.fuse_settings import DEFAULT_FUSE, FuseMethod
 
 WORK = Path(__file__).resolve().parent / "_work"
@@ -73,23 +75,6 @@ def sessions(n: int, with_truth: bool) -> dict[str, Path]:
             subprocess.run([sys.executable, "-c", STRIP, str(path), str(real[k])], check=True)
     return real
 
-
-STRIP = """
-import sys
-from dataclasses import replace
-from imucal.session.reader import read_session
-from imucal.session.writer import write_session
-write_session(sys.argv[2], replace(read_session(sys.argv[1]), truth=None))
-"""
-
-
-DECODED = """
-import sys
-from imucal.io.load import load_imu
-d = load_imu(sys.argv[1])
-base = d.t.nbytes + d.accel.nbytes + d.gyro.nbytes + (d.temp.nbytes if d.temp is not None else 0)
-print(d.n, base, sum(a.nbytes for a in (d.truth_q, d.truth_omega) if a is not None))
-"""
 
 
 def decoded_bytes(path: Path) -> tuple[int, int, int]:
