@@ -103,6 +103,25 @@ def test_export_reference_needs_truth(tmp_path):
                                   tmp_path / "r.csv", check=False), "no ground truth")
 
 
+def test_export_reference_log_is_refused(tmp_path, monkeypatch):
+    # fuse/report's `--reference log` means the log's own attitude; export's --reference is an
+    # output file, and a file literally named ./log was written before
+    from conftest import SHARED_DATA
+
+    monkeypatch.chdir(tmp_path)
+    log = SHARED_DATA / "flight_logs" / "sample_log_small.ulg"
+    assert_one_line_error(run_here("export", log, "-o", "a.csv", "--reference", "log",
+                                  check=False), "give a file name such as ref.csv")
+    assert not (tmp_path / "log").exists() and not (tmp_path / "a.csv").exists()
+    # what the help says: a flight log's own attitude is written to a named file
+    monkeypatch.setenv("COLUMNS", "300")
+    assert "flight log's own attitude" in run_here("export", "--help").stdout
+    proc = run_here("export", log, "-o", "a.csv", "--reference", "ref.csv")
+    assert "reference attitudes" in proc.stdout
+    q = np.loadtxt(tmp_path / "ref.csv", delimiter=",", skiprows=1)
+    assert q.shape[1] == 5 and np.allclose(np.linalg.norm(q[:, 1:], axis=1), 1, atol=1e-3)
+
+
 def test_csv_unit_options_through_cli(tmp_path):
     p = tmp_path / "counts.csv"
     p.write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,4096,131,0,0\n0.01,0,0,4096,131,0,0\n")

@@ -38,8 +38,9 @@ def export_cmd(
                                          "gx, gy, gz, temp (s, m/s², rad/s, °C).",
                                          show_default=False)],
     reference: Annotated[Path | None, typer.Option(
-        "--reference", help="Also write the ground truth (t, qw, qx, qy, qz) to this CSV; the "
-        "session must hold truth (simulated sessions do).", show_default=False)] = None,
+        "--reference", help="Also write the reference attitude (t, qw, qx, qy, qz) to this CSV "
+        "file: a simulated session's ground truth, or a flight log's own attitude estimate "
+        "(what fuse/report call --reference log).", show_default=False)] = None,
     accel_unit: AccelUnit = ACCEL_UNIT,
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
@@ -63,6 +64,10 @@ def export_cmd(
 
     if frame not in ("sensor", "log"):  # before the input is read: the error is the only line
         raise ImucalError(f"--frame {frame!r}: give sensor or log")
+    if reference is not None and str(reference) == "log":
+        raise ImucalError(
+            "--reference log is the log's own attitude in fuse/report; export writes the "
+            "reference to a file: give a file name such as ref.csv")
     check_outputs({"-o": output, "--reference": reference}, [session, calibration],
                   writes={"-o": SAMPLES_CSV, "--reference": ATTITUDE_CSV})
     if calibration is None and reference is None and frame == "sensor":
