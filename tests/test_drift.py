@@ -414,3 +414,22 @@ def test_drift_of_a_short_recording_by_the_twins_equals_the_compiled_kernels(tmp
                            capture_output=True, text=True, env={**os.environ, **env}, check=True)
         outs.append(r.stdout)
     assert outs[0] == outs[1] and '"allan"' in outs[0]
+
+
+def test_warns_when_the_calibration_is_another_boards(tmp_path):
+    # as fuse and calibrate --method preflight: a still gyro bias beyond 5 deg/s after
+    # --calibration means the file is another board's (seed 0 is another board than seed 1)
+    run_here("simulate", "multi-position", "-o", tmp_path / "multi.mcap", "--seed", "1")
+    run_here("calibrate", tmp_path / "multi.mcap", "-o", tmp_path / "cal.json")
+    for seed, other in (("0", True), ("1", False)):
+        still = tmp_path / f"still{seed}.mcap"
+        run_here("simulate", "static", "-o", still, "--duration", "30", "--seed", seed)
+        proc = run_here("drift", still, "--calibration", tmp_path / "cal.json")
+        assert ("probably another board's" in proc.stderr) is other, proc.stderr
+        warnings = json.loads(run_here("drift", still, "--calibration", tmp_path / "cal.json",
+                                       "--json").stdout)["warnings"]
+        assert any("another board's" in w for w in warnings) is other
+        bias = max(abs(b) for b in json.loads(run_here(
+            "drift", still, "--calibration", tmp_path / "cal.json", "--json").stdout)
+            ["gyro"]["mean"])
+        assert (math.degrees(bias) > 5) is other

@@ -321,5 +321,11 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
             series_t=st, series=sv, series_temp=stemp, trend_per_hour=trend, temp_slope=tslope, temp_r2=tr2,
             allan=result, fits=fits,
         )
+    if moved is None:  # a still recording's mean gyro is its bias: as fuse and preflight warn
+        from imucal.analysis.fuse import calibrated_bias_warning
+
+        other = calibrated_bias_warning(data, sensors["gyro"].mean)
+        if other:
+            warnings.append(other)
     return DriftResult(sensors, data.n, data.duration_s, data.rate_hz, data.dropped, len(segs),
                        dlpf, temperature, warnings, settings, data.name)
