@@ -284,6 +284,10 @@ def dilate(mask: np.ndarray, r: int) -> np.ndarray:
     return c[np.minimum(k + r + 1, n)] - c[np.maximum(k - r, 0)] > 0
 
 
+_BLOCK = 1 << 16
+"""Rows per block of the N-long steps done a block at a time (issue 19 item 5)."""
+
+
 def _lowpass_i(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                bias: np.ndarray | None, tau_s: float, leave_out: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -293,23 +297,27 @@ def _lowpass_i(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     from imucal.algo.attitude.smoother import lowpass_two_way
 
     q_i = strapdown(gyro if bias is None else gyro - bias, t, np.array([1.0, 0.0, 0.0, 0.0]))
-    a_i = kernels.rotate(q_i, accel)
+    n = len(q_i)
+    # rotated a block at a time into a column-major N×3, which the low-pass then overwrites
+    # in place: the layout the filter's own output had, so u.mean adds in the order it did,
+    # and no second N×3 beside it (issue 19 item 5)
+    a_i = np.empty((3, n)).T
+    for a in range(0, n, _BLOCK):
+        a_i[a:a + _BLOCK] = kernels.rotate(q_i[a:a + _BLOCK], accel[a:a + _BLOCK])
     if leave_out.any() and not leave_out.all():
         # normalised convolution: the low-pass of the samples clear of turns only (their
         # weight, the low-pass of their indicator, drops out of the direction), so neither a
         # turn's accelerometer nor a single sample at its edge, interpolated across it, is
         # smeared into the samples around it
         a_i[leave_out] = 0.0
-    lp = lowpass_two_way(a_i, rate_hz, tau_s)
-    nrm = np.maximum(np.linalg.norm(lp, axis=1, keepdims=True), 1e-12)
-    n = len(lp)
-    if lp is not a_i and a_i.flags.c_contiguous and abs(lp.strides[0]) == 8 \
-            and abs(lp.strides[1]) == 8 * n:
-        # the filter's output is column-major, and so was the quotient (its layout decides
-        # the order in which u.mean adds): into a_i's memory, no longer needed, laid out the
-        # same way — no N×3 temporary (issue 19 item 5)
-        return q_i, np.divide(lp, nrm, out=a_i.reshape(-1).reshape(3, n).T)
-    return q_i, lp / nrm
+    lp = lowpass_two_way(a_i, rate_hz, tau_s, out=a_i)
+    if lp is not a_i:  # too short to filter (x itself): row-major, as rotate's output was
+        lp = np.ascontiguousarray(lp)
+        return q_i, lp / np.maximum(np.linalg.norm(lp, axis=1, keepdims=True), 1e-12)
+    for a in range(0, n, _BLOCK):  # the norm's square a block at a time, not an N×3
+        blk = lp[a:a + _BLOCK]
+        blk /= np.maximum(np.linalg.norm(blk, axis=1, keepdims=True), 1e-12)
+    return q_i, lp
 
 
 def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
@@ -367,7 +375,6 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     nodes = np.unique(np.append(nodes, n - 1))
     J = len(nodes)
     tn = t[nodes]
-    dt = np.diff(t, append=t[-1])  # sample k's reading turns the step k → k+1
 
     # rest measurements: the samples at rest nearer to a node than to its neighbours
     mid = (nodes[:-1] + nodes[1:] + 1) // 2
@@ -407,7 +414,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         y_acc = u[nodes] @ ph.T
         del u
         # θ between nodes: ∫R_i dt·c, ∫R_i·ΔT dt·k, ∫R_i[:, i]·ω_j dt·S_ij
-        sums = _block_drift_sums(q_i, dt, w_b, d_temp if i_k is not None else None,
+        sums = _block_drift_sums(q_i, t, w_b, d_temp if i_k is not None else None,
                                  i_s is not None, nodes)
         mc = sums[:, 0]
         F = np.tile(np.eye(ns), (J - 1, 1, 1))
@@ -490,13 +497,15 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     return b, sigma, scale
 
 
-def _block_drift_sums(q: np.ndarray, dt: np.ndarray, w_b: np.ndarray,
+def _block_drift_sums(q: np.ndarray, t: np.ndarray, w_b: np.ndarray,
                       d_temp: np.ndarray | None, scale: bool, nodes: np.ndarray,
                       block: int = 65536) -> np.ndarray:
     """:func:`drift_sums` of the weight columns 1, ΔT (``d_temp``, when given) and the rate's
     three axes (``w_b``, with ``scale``), built a block of about ``block`` samples at a time
     (the N×W stack cost 40 B per sample; issue 19 item 5): each step's sum is the kernel's
-    own, over the same samples in the same order."""
+    own, over the same samples in the same order. The time steps dt_k = t_{k+1} − t_k (sample
+    k's reading turns the step k → k+1) are formed a block at a time too: a step's samples end
+    before the last node, so every t_{k+1} is there."""
     n_w = 1 + (d_temp is not None) + 3 * scale
     out = np.empty((len(nodes) - 1, n_w, 3, 3))
     nodes = np.asarray(nodes, np.int64)
@@ -508,7 +517,8 @@ def _block_drift_sums(q: np.ndarray, dt: np.ndarray, w_b: np.ndarray,
         a, z = int(nodes[j0]), int(nodes[j1])
         cols = [np.ones(z - a)] + ([d_temp[a:z]] if d_temp is not None else []) \
             + ([w_b[a:z, 0], w_b[a:z, 1], w_b[a:z, 2]] if scale else [])
-        _drift_sums(np.ascontiguousarray(q[a:z], float), np.ascontiguousarray(dt[a:z], float),
+        dt = np.ascontiguousarray(t[a + 1:z + 1] - t[a:z], float)
+        _drift_sums(np.ascontiguousarray(q[a:z], float), dt,
                     np.ascontiguousarray(np.stack(cols, axis=1), float), nodes[j0:j1 + 1] - a,
                     out[j0:j1])
         j0 = j1

@@ -272,7 +272,9 @@ def _filtfilt_blocks(sos: np.ndarray, x: np.ndarray, n0: int, out: np.ndarray | 
 
     n = len(x)
     zi0 = signal.sosfilt_zi(sos)[:, :, None]
-    zi = zi0 * x[:n0].mean(axis=0)
+    # the start's mean over the first n0 rows laid out row-major whatever x's layout (a copy of
+    # those rows only when x is column-major): the layout decides the order the mean adds in
+    zi = zi0 * np.ascontiguousarray(x[:n0]).mean(axis=0)
     if out is None:
         out = np.empty((x.shape[1], n)).T
     for a in range(0, n, block):
