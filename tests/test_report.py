@@ -10,7 +10,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_here
+from conftest import ROOT, SHARED_DATA, run_here
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 IN_CI = bool(os.environ.get("IMUCAL_CI"))
@@ -175,7 +175,9 @@ def test_table_only_writes_the_same_table(tmp_path, name):
     whole = analyse(raw, q_true=raw.truth_q)
     table = analyse(raw, q_true=raw.truth_q, table_only=True)
     assert table.drift is None and table.tempcal is None and table.sweep is None
-    assert (whole.drift is not None) == (name != "flight")  # what the table did without
+    # (a multi-position capture turns between its poses: 42 % of its 1 s windows move, as drift
+    # warns, so no drift section; its calibration decides)
+    assert (whole.drift is not None) == (name == "static")  # what the table did without
     assert bool(whole.fused) == (name == "flight") and bool(table.fused) == bool(whole.fused)
     write_csv(tmp_path / "whole.csv", whole)
     write_csv(tmp_path / "table.csv", table)
@@ -243,3 +245,39 @@ def test_still_table_from_counts_is_the_whole_analysis_table(tmp_path, sim_dir, 
             assert bool(content.fused) == (not still)
             sr.write_csv(expected, content)
             assert out.read_bytes() == expected.read_bytes(), (session, c)
+
+
+def test_report_decides_still_as_drift_does(tmp_path):
+    """A vehicle vibrating on the ground (sample_appended_multiple.ulg: ≈ 19 Hz, gyro σ up to
+    5.5 deg/s, 34 deg/s peak to peak) is quasi-static for the attitude's rest detector, which
+    averages 50 ms first, but 78 % of its 1 s windows are above drift's noise floor: the report
+    shows its attitude, not Allan/drift sections stamped "sensor moved"; a still recording
+    (static.mcap, a still flight log) keeps them."""
+    from imucal.analysis import report_plan as plan
+    from imucal.analysis.drift import motion_warning
+    from imucal.analysis.fuse import quasi_static
+    from imucal.io.load import load_imu, load_session_counts
+    from imucal.logs.common import SourceSelection
+
+    logs = SHARED_DATA / "flight_logs"
+    for path, still in ((logs / "sample_appended_multiple.ulg", False),
+                        (logs / "sample_log_small.ulg", True),
+                        (ROOT / "sample_logs" / "static.mcap", True)):
+        raw = load_imu(path)
+        assert quasi_static(raw, min_s=1.0).mean() >= plan.STILL_FRACTION  # the detector alone
+        assert (motion_warning(raw) is None) == still
+        assert (plan.still_fraction(raw, 1.0) >= plan.STILL_FRACTION) == still
+        out = tmp_path / f"{path.stem}.html"
+        run_here("report", path, "-o", out)
+        html = out.read_text()
+        assert ("<h2>Allan deviation and noise parameters</h2>" in html) == still, path
+        assert ("<h2>Attitude (complementary)</h2>" in html) == (not still), path
+        assert "sensor moved" not in html
+    # report -o x.csv decides from a session's counts as from its data
+    multi = ROOT / "sample_logs" / "multi_position.mcap"
+    raw = load_imu(multi)
+    counts = load_session_counts(multi, SourceSelection())
+    assert counts is not None
+    decided = plan.still_fraction(raw, float(quasi_static(raw, min_s=1.0).mean()))
+    assert decided < plan.STILL_FRACTION <= quasi_static(raw, min_s=1.0).mean()
+    assert plan.still_fraction_of_counts(counts) == decided

@@ -13,9 +13,11 @@ from imucal._numba import plain_below
 from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_window_means, column_mean_std
 from imucal.algo.noise_model import NoiseFit, NoiseFitSettings, fit_noise
-from imucal.algo.static_intervals import block_variance_norm
 from imucal.analysis.drift_settings import DEFAULT_DRIFT as DEFAULT_DRIFT
 from imucal.analysis.drift_settings import DriftSettings as DriftSettings
+from imucal.analysis.stillness import STILL_FACTOR as STILL_FACTOR
+from imucal.analysis.stillness import noise_floor_variance as noise_floor_variance
+from imucal.analysis.stillness import window_ratios
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
@@ -196,42 +198,17 @@ def _decimate(t: np.ndarray, v: np.ndarray, n: int):
             v[: m * k].reshape(m, k, -1).mean(axis=1))
 
 
-STILL_FACTOR = 25.0
-"""A 1 s window whose variance exceeds this many times the datasheet noise floor
-(:func:`noise_floor_variance`) is motion: 5× the datasheet's noise in σ, generous enough for a
-board noisier than typical, a table's vibration, quantisation and a DLPF setting not recorded,
-while the gravity a tilt of a few degrees moves, or a gyro turning at 1 deg/s, exceeds it."""
-
-
-def noise_floor_variance(rate_hz: float, dlpf_cfg: int | None) -> tuple[float, float]:
-    """The per-axis sample variance of a still MPU-6050 (accelerometer m²/s⁴, gyro rad²/s²)
-    from the datasheet noise densities N: N²·fs for white noise sampled at fs (the Allan and
-    Kalibr convention, σ = N·√fs), or N²·2·B when the DLPF's noise bandwidth B (π/2 × its −3 dB
-    bandwidth; an unknown setting counts as DLPF 0, the widest) exceeds fs/2 and aliases into
-    the samples — the larger of the two."""
-    acc_bw, _, gyro_bw, _, _ = mpu6050.DLPF_TABLE.get(dlpf_cfg if dlpf_cfg is not None else 0,
-                                                       mpu6050.DLPF_TABLE[0])
-    acc_n = mpu6050.ACCEL_NOISE_DENSITY_UG * 1e-6 * mpu6050.G0
-    gyro_n = math.radians(mpu6050.GYRO_NOISE_DENSITY_DPS)
-    return (acc_n ** 2 * max(rate_hz, math.pi * acc_bw),
-            gyro_n ** 2 * max(rate_hz, math.pi * gyro_bw))
-
-
 def motion_warning(data: ImuData, factor: float = STILL_FACTOR) -> str | None:
     """A warning when the recording is not still: some 1 s window's accelerometer or gyro
     variance (the norm over the axes) above ``factor`` × the noise floor expected for the
     sensor (:func:`noise_floor_variance`), not × the recording's own median, so motion
     throughout is caught too."""
-    w = max(11, int(round(data.rate_hz)) | 1)
     dlpf = data.config.dlpf_cfg if data.config else None
-    floors = noise_floor_variance(data.rate_hz, dlpf)
     worst = None
     moving = np.zeros(0, bool)
-    for x, floor in zip((data.accel, data.gyro), floors, strict=True):
-        vn, centres = block_variance_norm(x, w)
-        if not vn.size:
+    for ratio, centres in window_ratios(data.accel, data.gyro, data.rate_hz, dlpf):
+        if not ratio.size:
             return None
-        ratio = vn / (math.sqrt(3.0) * floor)  # the norm of three axes at the floor
         moving = ratio > factor if not moving.size else moving | (ratio > factor)
         k = int(np.argmax(ratio))
         if ratio[k] > factor and (worst is None or ratio[k] > worst[0]):

@@ -46,7 +46,23 @@ class ReportContent:
 
 STILL_FRACTION = 0.97
 """A recording quasi-static (:func:`imucal.analysis.fuse.quasi_static`, runs of ≥ 1 s) for at
-least this fraction of its samples is still: drift and noise, no attitude."""
+least this fraction of its samples, and with at least this fraction of its 1 s windows within
+drift's noise floor (:func:`imucal.analysis.stillness.still_window_fraction`, what
+``imucal drift`` warns by), is still: drift and noise, no attitude. The second: the detector
+averages 50 ms first, so that motor vibration does not count as motion of the attitude, and a
+vehicle vibrating on the ground (a flight log's ~20 Hz at 4 deg/s σ) would count still while
+drift's figures are of the vibration."""
+
+
+def still_fraction(raw: ImuData, quasi: float) -> float:
+    """The fraction :func:`analyse` decides by: the smaller of ``quasi`` (the quasi-static
+    fraction of the samples) and the fraction of 1 s windows drift counts still."""
+    from imucal.analysis.stillness import still_window_fraction
+
+    if quasi < STILL_FRACTION:  # moving already: the windows cannot make it still
+        return quasi
+    dlpf = raw.config.dlpf_cfg if raw.config else None
+    return min(quasi, still_window_fraction(raw.accel, raw.gyro, raw.rate_hz, dlpf))
 
 
 def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration | None = None,
@@ -73,7 +89,8 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
 
     data = apply_calibration(raw, calibration) if calibration is not None else raw
     content = ReportContent(data=data, raw=raw, info=info, q_true=q_true)
-    still = float(quasi_static(raw, min_s=1.0).mean()) if raw.n > 10 else 0.0
+    still = still_fraction(raw, float(quasi_static(raw, min_s=1.0).mean())
+                           if raw.n > 10 else 0.0)
     if (raw.poses or 0.2 < still < STILL_FRACTION) and not (table_only and
                                                              still >= STILL_FRACTION):
         # (not for a still recording's table: it shows no attitude whatever the calibration)
@@ -108,7 +125,7 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
 
 
 def still_fraction_of_counts(counts: SessionCounts) -> float:
-    """The fraction :func:`analyse` decides by (``quasi_static(data, min_s=1.0).mean()``) of a
+    """The fraction :func:`analyse` decides by (:func:`still_fraction`) of a
     session's data, from its counts a column at a time (the same values: each is its count's
     times the sensitivity, as :func:`imucal.io.imu_data.sample_values`), without the N×7
     float arrays (``report -o x.csv``, issue 19 item 1)."""
@@ -124,7 +141,23 @@ def still_fraction_of_counts(counts: SessionCounts) -> float:
         k, scale = first[sensor]
         return counts.raw[:, k + axis] * scale
 
-    return float(quasi_static_columns(column, n, counts.rate_hz, 1.0).mean())
+    quasi = float(quasi_static_columns(column, n, counts.rate_hz, 1.0).mean())
+    if quasi < STILL_FRACTION:
+        return quasi
+    from imucal.analysis.stillness import still_window_fraction
+
+    class _Scaled:  # rows a:b of one sensor's counts as SI values, a block at a time
+        def __init__(self, sensor: str) -> None:
+            self.k, self.scale = first[sensor]
+
+        def __len__(self) -> int:
+            return n
+
+        def __getitem__(self, rows: slice) -> np.ndarray:
+            return counts.raw[rows, self.k:self.k + 3] * self.scale
+
+    return min(quasi, still_window_fraction(_Scaled("accel"), _Scaled("gyro"), counts.rate_hz,
+                                            cfg.dlpf_cfg))
 
 
 def try_calibrate(data: ImuData, settings: CalibrationSettings | None = None,
