@@ -528,3 +528,22 @@ def test_samples_per_pose_longer_than_the_holds_is_named_as_the_cause(annotation
     ok = run_here("calibrate", SAMPLE_LOGS / "multi_position.mcap", "--samples-per-pose",
                  lengths[0], *extra, "--json")  # every interval kept
     assert json.loads(ok.stdout)["poses"] == len(ivs)
+
+
+def test_a_recording_too_short_is_named_so_not_moving(tmp_path):
+    # a 1 s still recording ends where a still start of 2 s was needed: it did not move
+    run_here("simulate", "static", "-o", tmp_path / "s1.mcap", "--duration", "1")
+    run_here("export", tmp_path / "s1.mcap", "-o", tmp_path / "s1.csv")
+    proc = run_here("calibrate", tmp_path / "s1.csv", check=False)
+    assert_one_line_error(proc, "the recording is only 1.0 s long")
+    assert "moves" not in proc.stderr and "at least 2 s" in proc.stderr
+    # one that does move after 1 s (of 5) is still told so
+    rng = np.random.default_rng(0)
+    t = np.arange(500) / 100.0
+    acc = np.tile([0.0, 0.0, 9.81], (500, 1)) + rng.normal(0, 0.02, (500, 3))
+    acc[100:, 0] += 3.0 * np.sin(2 * np.pi * 2.0 * t[100:])
+    rows = np.column_stack([t, acc, rng.normal(0, 0.001, (500, 3))])
+    p = tmp_path / "moves.csv"
+    np.savetxt(p, rows, delimiter=",", header="t,ax,ay,az,gx,gy,gz", comments="")
+    assert_one_line_error(run_here("calibrate", p, check=False),
+                          "does not start still: the sensor moves after")

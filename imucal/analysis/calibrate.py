@@ -271,6 +271,11 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float) -> 
     start_len = si.still_start(vnorm, window)
     if start_len < n_init + 1 or n_init + 1 > data.n:
         used = min(start_len, data.n) - 1
+        if used < MIN_INIT_S * rate and start_len >= data.n:  # still to its end: too short
+            raise ImucalError(
+                f"the recording is only {data.n / rate:.1f} s long, and the detector needs a "
+                f"still start of at least {MIN_INIT_S:g} s to learn the noise (then the poses): "
+                "record longer, starting still, or set --threshold")
         if used < MIN_INIT_S * rate:
             raise ImucalError(
                 f"the recording does not start still: the sensor moves "
