@@ -6,6 +6,7 @@ import contextlib
 import enum
 import inspect
 import os
+import re
 import sys
 from collections.abc import Iterator
 from typing import Any
@@ -300,6 +301,37 @@ def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
+def _command_path(args: list[str]) -> str:
+    """``imucal CMD`` for a usage error that carries no context (the option parser's, such as
+    ``report --summary`` without its value), so that its hint points at the command's help:
+    the first argument that is not an option, when it is a command."""
+    for arg in args:
+        if not arg.startswith("-"):
+            return f"imucal {arg}" if arg in COMMANDS else "imucal"
+    return "imucal"
+
+
+_CHOICE_ERROR = re.compile(r"^(?:Value error, )?(?P<value>'.*') is not one of (?P<choices>.*?)\.?$",
+                           re.DOTALL)
+"""Typer's (pydantic's) wording of a value that is not one of an option's choices."""
+
+
+def _not_a_choice(exc: Exception) -> str | None:
+    """A value that is not one of a choice option's choices, in the project's words
+    (``--method bogus: not a method; choose one of gyro, accel, …``) instead of the
+    validator's ("Value error, 'bogus' is not one of 'gyro', …"); None for any other error."""
+    match = _CHOICE_ERROR.match(getattr(exc, "message", "") or "")
+    param = getattr(exc, "param", None)
+    if match is None or param is None:
+        return None
+    opts = [o for o in getattr(param, "opts", []) if o.startswith("--")]
+    name = (param.name or "value").replace("_", " ")
+    flag = max(opts, key=len) if opts else name.upper()
+    value = match["value"][1:-1]
+    choices = ", ".join(c.strip().strip("'") for c in match["choices"].split(","))
+    return f"{flag} {value}: not a {name}; choose one of {choices}"
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Warnings for users (ImucalWarning) as one line, in the style of every command's own
     warnings (``commands.common.warn``: "warning: …"); library warnings (NumPy's invalid
@@ -381,9 +413,13 @@ def main() -> None:
         exc.show()
         sys.exit(exc.exit_code)
     except click.UsageError as exc:
-        cmd = exc.ctx.command_path if exc.ctx is not None else "imucal"
-        print(f"imucal: error: {_one_line(exc.format_message())} (`{cmd} --help` lists the "
-              "options)", file=sys.stderr)
+        cmd = exc.ctx.command_path if exc.ctx is not None else _command_path(sys.argv[1:])
+        choice = _not_a_choice(exc)
+        if choice is not None:
+            print(f"imucal: error: {choice}", file=sys.stderr)
+        else:
+            print(f"imucal: error: {_one_line(exc.format_message())} (`{cmd} --help` lists "
+                  "the options)", file=sys.stderr)
         sys.exit(2)
     except click.ClickException as exc:
         print(f"imucal: error: {_one_line(exc.format_message())}", file=sys.stderr)

@@ -89,11 +89,31 @@ def test_usage_errors(tmp_path):
     assert_one_line_error(run_here("info", tmp_path / "missing.mcap", check=False), "no such file")
     # the scenario is a choice Typer knows: the error names the bad value and the choices
     assert_one_line_error(run_here("simulate", "orbit", "-o", tmp_path / "x.mcap", check=False),
-                          "'orbit' is not one of", "multi-position")
+                          "SCENARIO orbit: not a scenario; choose one of static, six-position, "
+                          "multi-position")
     assert_one_line_error(run_here("simulate", "static", "-o", tmp_path / "x.mcap", "--rate", "5000",
                                   check=False), "rate")
     proc = run_here("export", tmp_path / "missing.mcap", check=False)  # no -o: Click's usage error
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_a_bad_choice_is_worded_as_the_projects_errors_not_the_validators(tmp_path):
+    """A value that is not one of an option's choices: the flag, the value and the choices in
+    one plain line (not pydantic's "Value error, 'bogus' is not one of 'gyro', …"), exit 2."""
+    proc = run_here("fuse", tmp_path / "x.mcap", "--method", "bogus", check=False)
+    assert_one_line_error(proc, "--method bogus: not a method; choose one of gyro, accel, "
+                          "complementary, compensation, quaternion, vqf, vqf-offline, smoother")
+    assert proc.returncode == 2 and "Value error" not in proc.stderr and "'" not in proc.stderr
+    assert_one_line_error(run_here("fuse", tmp_path / "x.mcap", "--form", "bad", check=False),
+                          "--form bad: not a form; choose one of vector, euler")
+
+
+def test_an_option_without_its_value_points_at_the_commands_help():
+    """The option parser's errors carry no command context; the hint still names the command
+    whose help lists the option, not the top-level help."""
+    proc = run_here("report", "--summary", check=False)
+    assert_one_line_error(proc, "'--summary' requires an argument", "`imucal report --help`")
+    assert proc.returncode == 2
 
 
 def test_export_reference_needs_truth(tmp_path):
