@@ -140,3 +140,20 @@ def test_the_permanent_yaw_note_is_a_note_not_a_warning():
     out = json.loads(run_here("fuse", FLIGHT, "--method", "accel", "--json").stdout)
     assert "yaw comes from the gyro alone" in out["yaw_note"]
     assert not any("yaw comes from" in w for w in out["warnings"])
+
+
+def test_the_gyro_method_prints_no_bias_estimate_of_its_own():
+    """The gyro method estimates no bias (it subtracts the pre-flight one, or none): its summary
+    said "gyro bias estimate at the end: [0.0, 0.0, 0.0]" of a log that does not start still.
+    It says none; a filter that estimates one still prints it; --json keeps its keys
+    (docs/conventions.md §3.5)."""
+    log = ROOT.parent / "shared" / "data" / "flight_logs" / "test.BIN"
+    if not log.exists():
+        pytest.skip("shared flight logs not present")
+    proc = run_here("fuse", log, "--method", "gyro")
+    assert "gyro bias estimate at the end" not in proc.stdout, proc.stdout
+    assert "gyro bias estimate: none (this method does not estimate it)" in proc.stdout
+    out = json.loads(run_here("fuse", log, "--method", "gyro", "--json").stdout)
+    assert {"gyro_bias_estimate", "gyro_bias"} <= out.keys()
+    proc = run_here("fuse", FLIGHT, "--method", "quaternion")
+    assert "gyro bias estimate at the end: [" in proc.stdout, proc.stdout

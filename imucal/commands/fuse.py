@@ -176,7 +176,11 @@ def fuse_cmd(
     console.print(f"{escape(data.name)}: {result.method}, {data.n:,} samples over {data.duration_s:.1f} s")
     if rmse is not None:
         console.print(f"  inclination RMSE against ground truth: [bold]{rmse:.3f}°[/]")
-    if result.bias is not None:
+    if result.method == "gyro":
+        # its "bias" (--json's gyro_bias_estimate) is only the pre-flight one it subtracted
+        # (the note above), constant, or zeros: not an estimate of its own
+        console.print("  gyro bias estimate: none (this method does not estimate it)")
+    elif result.bias is not None:
         b = np.degrees(np.atleast_2d(result.bias)[-1])
         sig = "" if result.bias_sigma is None else \
             f" ± {np.round(np.degrees(result.bias_sigma[-1]), 4).tolist()} (1σ)"
