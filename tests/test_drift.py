@@ -433,3 +433,16 @@ def test_warns_when_the_calibration_is_another_boards(tmp_path):
             "drift", still, "--calibration", tmp_path / "cal.json", "--json").stdout)
             ["gyro"]["mean"])
         assert (math.degrees(bias) > 5) is other
+
+
+@pytest.mark.parametrize(("duration_s", "shown"), [(6.0, "6.0 s"), (90.0, "1.5 min")])
+def test_drift_shows_a_short_recordings_length_in_seconds_or_minutes(tmp_path, duration_s, shown):
+    """A 6 s log was "0.00 h" in drift's summary line: below an hour it is in seconds or
+    minutes; --json keeps duration_s."""
+    path = tmp_path / "s.mcap"
+    simulate(SimSettings(scenario="static", seed=3, duration_s=duration_s, rate_hz=200.0)).write(path)
+    proc = run_here("drift", path)
+    first = proc.stdout.splitlines()[0]
+    assert f"samples, {shown} at " in first, first
+    out = json.loads(run_here("drift", path, "--json").stdout)
+    assert out["duration_s"] == pytest.approx(duration_s, rel=0.01)  # seconds, as before

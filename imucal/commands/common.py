@@ -178,6 +178,16 @@ def _plain(v):
     return v
 
 
+def duration_text(seconds: float) -> str:
+    """A recording's length as a person reads it: seconds below a minute ("3.9 s"), minutes
+    below an hour ("12.5 min"), hours above ("2.50 h"); a 4 s log is not "0.00 h"."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
+
+
 def warn(message: str) -> None:
     err_console.print(f"[yellow]warning:[/] {escape(str(message))}", soft_wrap=True)
 

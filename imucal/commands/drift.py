@@ -27,6 +27,7 @@ from imucal.commands.common import (
     JsonFlag,
     LogTopic,
     console,
+    duration_text,
     load_input,
     print_json,
     warn,
@@ -97,7 +98,7 @@ def _fmt(v, scale: float, fmt: str) -> str:
 
 
 def _print(r) -> None:
-    console.print(f"{escape(str(r.source))}: {r.samples:,} samples, {r.duration_s / 3600:.2f} h at "
+    console.print(f"{escape(str(r.source))}: {r.samples:,} samples, {duration_text(r.duration_s)} at "
                   f"{r.rate_hz:.2f} Hz, {r.dropped} dropped in {r.segments} segment(s)")
     rows = {
         "gyro": [("mean (bias), deg/s", "mean", 180 / math.pi, "%.4f"),
