@@ -343,3 +343,43 @@ def test_an_ardupilot_board_is_its_mcu_uid(tmp_path):
     nouid = tmp_path / "nouid.BIN"
     nouid.write_bytes(raw.replace(words, b"x" * len(words)))
     assert board_identity(nouid) == {"id": "file:nouid.BIN", "source": "file name"}
+
+
+def test_batch_fuse_keeps_each_files_warnings_in_the_table_and_the_summaries(tmp_path,
+                                                                             monkeypatch):
+    """A newcomer's `batch fuse flight_logs --reference log`: the truncated AHR2 of test.BIN and
+    sample_log_small.ulg's dropped logger data were only in --json's batch.warnings. The table
+    counts them, each is printed under it, and the CSV/HTML summaries carry their text."""
+    logs = ROOT.parent / "shared" / "data" / "flight_logs"
+    files = [logs / "test.BIN", logs / "sample_log_small.ulg"]
+    if not all(f.exists() for f in files):
+        pytest.skip("shared flight logs not present")
+    monkeypatch.setenv("COLUMNS", "200")
+    args = ("batch", "fuse", *map(str, files), "--reference", "log", "--workers", "0")
+    doc = json.loads(run_here(*args, "--json").stdout)
+    warned = {Path(r["file"]).name: r["batch"]["warnings"] for r in doc["results"]}
+    assert any("AHR2: the last record is cut short" in w for w in warned["test.BIN"])
+    assert any("the logger dropped data" in w for w in warned["sample_log_small.ulg"])
+
+    csv_path, html_path = tmp_path / "summary.csv", tmp_path / "summary.html"
+    proc = run_here(*args, "-o", str(csv_path))
+    table = [ln for ln in proc.stdout.splitlines() if "│" in ln]
+    for name, ws in warned.items():
+        row = next(ln for ln in table if name in ln)
+        assert row.split("│")[3].strip() == str(len(ws)), row  # board │ file │ warnings
+        for w in ws:
+            assert any(w in ln for ln in proc.stdout.splitlines()
+                       if ln.strip().startswith("warning:")), (w, proc.stdout)
+
+    import csv
+
+    with open(csv_path, newline="") as f:
+        rows = {Path(r["file"]).name: r for r in csv.DictReader(f)}
+    for name, ws in warned.items():
+        assert rows[name]["warnings"] == "; ".join(ws)
+
+    run_here(*args, "-o", str(html_path))
+    page = html_path.read_text()
+    assert "<th>warnings</th>" in page
+    assert "AHR2: the last record is cut short (file truncated)" in page
+    assert "the logger dropped data 1 time(s)" in page

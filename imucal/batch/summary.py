@@ -191,6 +191,12 @@ def failure_text(row: dict[str, Any]) -> str:
     return line
 
 
+def row_warnings(row: dict[str, Any]) -> list[str]:
+    """What the single-file command warned of a file (a cut-short or damaged log, the logger's
+    dropped data, no rest to fit on …): its row's ``batch.warnings``."""
+    return [str(w) for w in row.get("batch", {}).get("warnings", []) if w]
+
+
 def display_columns(command: str, doc: dict[str, Any]) -> list[tuple[str, str, float, str]]:
     """The table's columns: (label, parameter, scale, format)."""
     if command in DISPLAY:
@@ -218,18 +224,19 @@ def display_groups(cols: list[tuple[str, str, float, str]]
 
 
 def write_summary_csv(path: str | Path, doc: dict[str, Any]) -> None:
-    """One row per file: file, board, ok, error, then every key number (SI) and, per number, the
-    board's outlier flag (``outlier``: the parameters flagged for its board)."""
+    """One row per file: file, board, ok, error, then every key number (SI), the board's
+    outlier flags (``outliers``: the parameters flagged for its board) and what the command
+    warned of the file (``warnings``: its ``batch.warnings``, joined by "; ")."""
     names = list(doc["parameters"])
     flagged: dict[str, list[str]] = {}
     for o in doc["outliers"]:
         flagged.setdefault(o["board"], []).append(o["parameter"])
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["file", "board", "ok", "error", *names, "outliers"])
+        w.writerow(["file", "board", "ok", "error", *names, "outliers", "warnings"])
         for r in doc["results"]:
             board = r["batch"]["board"]["id"]
             vals = doc["values"].get(r["file"], {})
             w.writerow([r["file"], board, "true" if r["ok"] else "false", r["error"] or "",
                         *[repr(vals[n]) if n in vals else "" for n in names],
-                        " ".join(flagged.get(board, []))])
+                        " ".join(flagged.get(board, [])), "; ".join(row_warnings(r))])

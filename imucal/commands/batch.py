@@ -136,6 +136,12 @@ def _with_progress(command: str, files: list[Path], options: dict[str, Any], set
         return run_batch(command, files, options, settings, reports, done)
 
 
+def _named(file: str, warning: str) -> str:
+    """A file's warning with the file's name in front, unless it names it already."""
+    name = Path(file).name
+    return warning if warning.startswith((f"{file}:", f"{name}:")) else f"{name}: {warning}"
+
+
 def _failure(row: dict[str, Any]) -> str:
     from imucal.batch.summary import failure_text
 
@@ -156,7 +162,7 @@ def _write_summary(path: Path, command: str, doc: dict[str, Any]) -> None:
 
 
 def _print(command: str, doc: dict[str, Any]) -> None:
-    from imucal.batch.summary import display_columns, display_groups
+    from imucal.batch.summary import display_columns, display_groups, row_warnings
 
     cols = display_columns(command, doc)
     title = (f"batch {command}: {len(doc['results'])} files, {len(doc['boards'])} boards, "
@@ -182,6 +188,10 @@ def _print(command: str, doc: dict[str, Any]) -> None:
     for row in doc["results"]:
         if not row["ok"]:
             console.print(f"  [red]failed:[/] {escape(_failure(row))}", soft_wrap=True)
+        else:
+            for w in row_warnings(row):
+                console.print(f"  [yellow]warning:[/] {escape(_named(row['file'], w))}",
+                              soft_wrap=True)
     for o in doc["outliers"]:
         console.print(f"  [bold red]outlier:[/] {escape(o['board'])} {escape(o['parameter'])} = "
                       f"{o['value']:.6g} (median of the boards {o['median']:.6g}, robust z "
@@ -194,6 +204,8 @@ _NAME_MIN = 8
 """The narrowest the board and file columns fold to."""
 _NUMBER_MIN = 8
 """A column of numbers in the narrow table is as wide as its widest number, at least this."""
+_WARNINGS_WIDTH = 5
+"""The column counting each file's warnings."""
 
 
 def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, float, str]]]
@@ -202,13 +214,16 @@ def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, fl
     one axis a line), and the least width it fits in with every number whole."""
     from rich.text import Text
 
+    from imucal.batch.summary import row_warnings
+
     flagged = {(o["board"], o["parameter"]) for o in doc["outliers"]}
     rows = []
     for row in doc["results"]:
         board = row["batch"]["board"]["id"]
+        warned = str(len(row_warnings(row)) or "")
         if not row["ok"]:
-            rows.append([escape(board), escape(Path(row["file"]).name), "[red]failed[/]",
-                         *[""] * (len(groups) - 1)])
+            rows.append([escape(board), escape(Path(row["file"]).name), warned,
+                         "[red]failed[/]", *[""] * (len(groups) - 1)])
             continue
         cells = []
         for group in groups:
@@ -219,18 +234,21 @@ def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, fl
                 cell = "—" if v is None else fmt % ((v - off) * scale)
                 lines.append(f"[bold red]{cell} ![/]" if (board, key) in flagged else cell)
             cells.append("\n".join(lines))
-        rows.append([escape(board), escape(Path(row["file"]).name), *cells])
+        rows.append([escape(board), escape(Path(row["file"]).name), warned, *cells])
     t = Table(title=title, title_justify="left")
     t.add_column("board", overflow="fold", min_width=_NAME_MIN)
     t.add_column("file", overflow="fold", min_width=_NAME_MIN)
-    least = 1 + 2 * (_NAME_MIN + 3)  # a column: its text, 2 of padding, 1 of border
+    t.add_column("warn-\nings", justify="right", width=_WARNINGS_WIDTH)  # how many; the text:
+    # below the table, --json's batch.warnings, the summary's warnings column
+    least = 1 + 2 * (_NAME_MIN + 3) + _WARNINGS_WIDTH + 3  # a column: its text, 2 of
+    # padding, 1 of border
     for k, group in enumerate(groups):
         label = group[0][0]
         if len(group) > 1:
             label = (label[:-2] if label.endswith((".x", "_x")) else
                      label.replace(" x ", " ", 1)) + " x/y/z"
         widest = max([_NUMBER_MIN] + [Text.from_markup(line).cell_len for r in rows
-                                      for line in r[2 + k].split("\n")])
+                                      for line in r[3 + k].split("\n")])
         t.add_column(label, justify="right", width=widest,  # numbers never cut; the name
                      overflow="fold")  # folds
         least += widest + 3

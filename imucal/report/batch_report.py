@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from imucal.batch.summary import failure_text
+from imucal.batch.summary import failure_text, row_warnings
 from imucal.report.html_report import Report, Section, esc
 from imucal.report.plots import _plt, to_svg
 
@@ -78,9 +78,11 @@ def build(command: str, doc: dict[str, Any], base: Path | None = None) -> Report
     for r in doc["results"]:
         board = r["batch"]["board"]["id"]
         vals = doc["values"].get(r["file"], {})
+        # a failed row's status carries its warnings already (failure_text)
+        warned = "; ".join(row_warnings(r)) if r["ok"] else ""
         rows.append([r["file"], board, "ok" if r["ok"] else f"failed: {failure_text(r)}",
-                     *[f"{vals[k]:.6g}" if k in vals else "" for k in names]])
-    s.table(["file", "board", "status", *names], rows)
+                     *[f"{vals[k]:.6g}" if k in vals else "" for k in names], warned])
+    s.table(["file", "board", "status", *names, "warnings"], rows)
     reports = [(r["batch"]["board"]["id"], r["file"], r["report"]) for r in doc["results"]
                if r["ok"] and r.get("report")]
     if reports:
