@@ -74,8 +74,7 @@ def build_app(modules: tuple[str, ...] = _MODULES) -> typer.Typer:
     for name in modules:
         importlib.import_module(f"imucal.commands.{name}").register(application)
     _unwrap_help(application)
-    _finite_numbers(application)
-    _interruptible(application)
+    _guarded(application)
     return application
 
 
@@ -87,23 +86,28 @@ def _command_infos(application: typer.Typer) -> Iterator[Any]:
         yield from app.registered_commands
 
 
-def _interruptible(application: typer.Typer) -> None:
-    """Ctrl-C inside a command reaches the error boundary as :class:`Interrupted` (Typer would
-    turn a KeyboardInterrupt into a silent exit 130), and a write to a pipe whose reader has
-    gone as :class:`OutputPipeClosed` (click would end with exit code 1): every command, those
-    of groups too."""
+def _guarded(application: typer.Typer) -> None:
+    """Wrap every command, those of groups too, once:
+    - NaN and ±infinity in its number options are refused (``non_finite_option``) before it
+      reads anything, as a usage error: one line, exit code 2;
+    - Ctrl-C inside it reaches the error boundary as :class:`Interrupted` (Typer would turn a
+      KeyboardInterrupt into a silent exit 130), and a write to a pipe whose reader has gone
+      as :class:`OutputPipeClosed` (click would end with exit code 1)."""
     import functools
 
     from imucal.errors import Interrupted, OutputPipeClosed, is_closed_pipe
 
     for info in _command_infos(application):
         callback = info.callback
-        if callback is None or getattr(callback, "imucal_interruptible", False):
+        if callback is None or getattr(callback, "imucal_guarded", False):
             continue
 
         @functools.wraps(callback)
         def run(*args: Any, _callback: Any = callback, **kwargs: Any) -> Any:
             try:
+                problem = non_finite_option(_callback, kwargs)
+                if problem is not None:
+                    raise ImucalError(problem)
                 return _callback(*args, **kwargs)
             except KeyboardInterrupt:
                 raise Interrupted() from None
@@ -112,7 +116,7 @@ def _interruptible(application: typer.Typer) -> None:
                     raise OutputPipeClosed() from None
                 raise
 
-        run.imucal_interruptible = True  # type: ignore[attr-defined]
+        run.imucal_guarded = True  # type: ignore[attr-defined]
         info.callback = run
 
 
@@ -144,27 +148,6 @@ def non_finite_option(callback: Any, values: dict[str, Any]) -> str | None:
         if bad:
             return f"{_flag_of(callback, name)} {bad[0]:g}: give a finite number"
     return None
-
-
-def _finite_numbers(application: typer.Typer) -> None:
-    """Every command refuses NaN and ±infinity in its number options (``non_finite_option``)
-    before it reads anything, as a usage error: one line, exit code 2."""
-    import functools
-
-    for info in _command_infos(application):
-        callback = info.callback
-        if callback is None or getattr(callback, "imucal_finite", False):
-            continue
-
-        @functools.wraps(callback)
-        def checked(*args: Any, _callback: Any = callback, **kwargs: Any) -> Any:
-            problem = non_finite_option(_callback, kwargs)
-            if problem is not None:
-                raise ImucalError(problem)
-            return _callback(*args, **kwargs)
-
-        checked.imucal_finite = True  # type: ignore[attr-defined]
-        info.callback = checked
 
 
 def modules_for(args: list[str]) -> tuple[str, ...]:
