@@ -43,13 +43,19 @@ def _flip(path, at: int, out) -> None:
     out.write_bytes(bytes(data))
 
 
-def test_a_damaged_only_chunk_of_samples_is_named_not_an_empty_session(tmp_path):
+def _only_chunk_damaged(tmp_path) -> Path:
+    """A 500-sample session in one chunk, with a bit flipped in the middle of that chunk."""
     path = tmp_path / "one.mcap"
     with SessionWriter(path, SensorConfig(), chunk_samples=10_000) as w:
         w.write_samples(*_samples(500))
     (start, length), = _chunk_offsets(path)
     bad = tmp_path / "bad.mcap"
     _flip(path, start + length // 2, bad)
+    return bad
+
+
+def test_a_damaged_only_chunk_of_samples_is_named_not_an_empty_session(tmp_path):
+    bad = _only_chunk_damaged(tmp_path)
     for args in (("export", bad, "-o", tmp_path / "x.csv"), ("fuse", bad), ("drift", bad)):
         proc = run_here(*args, check=False)
         assert proc.returncode == 2, proc.stderr
@@ -286,12 +292,7 @@ def test_a_repaired_copy_records_what_each_channel_lost(tmp_path):
 def test_repair_refuses_when_no_sample_survives_and_what_it_does_not_take(tmp_path):
     """Tester's F19: repair wrote a 0-sample session (exit 0), and told a CSV's or a .BIN's
     owner to give "a contract .csv", which repair does not take."""
-    path = tmp_path / "one.mcap"
-    with SessionWriter(path, SensorConfig(), chunk_samples=10_000) as w:
-        w.write_samples(*_samples(500))
-    (start, length), = _chunk_offsets(path)
-    bad = tmp_path / "bad.mcap"
-    _flip(path, start + length // 2, bad)
+    bad = _only_chunk_damaged(tmp_path)
     out = tmp_path / "out.mcap"
     proc = run_here("repair", bad, "-o", out, check=False)
     assert_one_line_error(proc, "no sample could be recovered", "nothing to repair",
