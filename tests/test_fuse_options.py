@@ -143,17 +143,42 @@ def test_the_permanent_yaw_note_is_a_note_not_a_warning():
 
 
 def test_the_gyro_method_prints_no_bias_estimate_of_its_own():
-    """The gyro method estimates no bias (it subtracts the pre-flight one, or none): its summary
-    said "gyro bias estimate at the end: [0.0, 0.0, 0.0]" of a log that does not start still.
-    It says none; a filter that estimates one still prints it; --json keeps its keys
-    (docs/conventions.md §3.5)."""
+    """The gyro method learns no bias of its own: its summary said "gyro bias estimate at the
+    end: [0.0, 0.0, 0.0]" of a log that does not start still. Without a pre-flight rest it says
+    none and --json's gyro_bias_estimate and gyro_bias are null (not zeros: docs/conventions.md
+    §3.5, the keys kept); a filter that estimates one still prints it."""
     log = ROOT.parent / "shared" / "data" / "flight_logs" / "test.BIN"
     if not log.exists():
         pytest.skip("shared flight logs not present")
     proc = run_here("fuse", log, "--method", "gyro")
     assert "gyro bias estimate at the end" not in proc.stdout, proc.stdout
-    assert "gyro bias estimate: none (this method does not estimate it)" in proc.stdout
+    assert "gyro bias estimate: none (no pre-flight rest" in proc.stdout, proc.stdout
     out = json.loads(run_here("fuse", log, "--method", "gyro", "--json").stdout)
     assert {"gyro_bias_estimate", "gyro_bias"} <= out.keys()
+    assert out["gyro_bias_estimate"] is None and out["gyro_bias"] is None
+    assert "no pre-flight gyro bias removed" in " ".join(out["notes"])
     proc = run_here("fuse", FLIGHT, "--method", "quaternion")
     assert "gyro bias estimate at the end: [" in proc.stdout, proc.stdout
+
+
+def test_the_gyro_methods_estimate_is_the_pre_flight_bias_it_removed():
+    """A bias subtracted is an estimate: on the sample flight (still for its first 5 s) --method
+    gyro's gyro_bias_estimate is the pre-flight bias, constant over gyro_bias, and it is the
+    simulator's drawn bias (the raw session: −5.21/18.76/17.16 deg/s) to 0.02 deg/s (the
+    Earth's rate, 0.004 deg/s, and the noise of a 5 s mean are all that is left)."""
+    import numpy as np
+
+    from imucal.io.load import load_imu
+
+    out = json.loads(run_here("fuse", FLIGHT, "--method", "gyro", "--json").stdout)
+    est = np.array(out["gyro_bias_estimate"])
+    truth = np.array(load_imu(FLIGHT).truth_params["gyro_bias"])
+    assert np.all(np.abs(est - truth) < np.radians(0.02)), np.degrees(est - truth)
+    gb = out["gyro_bias"]
+    assert gb["units"] == "rad/s" and gb["sigma"] is None
+    assert np.array_equal(np.array(gb["estimate"]), np.tile(est, (len(gb["t_s"]), 1)))
+    assert gb["final"] == out["gyro_bias_estimate"]
+    proc = run_here("fuse", FLIGHT, "--method", "gyro")
+    shown = np.round(np.degrees(est), 4).tolist()
+    assert f"gyro bias estimate: the pre-flight one it removed, constant: {shown}" in \
+        proc.stdout, proc.stdout

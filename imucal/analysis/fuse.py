@@ -69,7 +69,8 @@ class FuseResult:
     q: np.ndarray
     bias: np.ndarray | None
     """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one (the gyro
-    method's constant one: a read-only N×3 view of its 3 values)."""
+    method's: the pre-flight bias it subtracted, constant, a read-only N×3 view of its 3
+    values; None when it subtracted none)."""
     notes: list[str] = field(default_factory=list)
     bias_sigma: np.ndarray | None = None
     """1σ of the bias estimate (N×3), rad/s, when the method gives one."""
@@ -132,17 +133,25 @@ def calibrated_bias_warning(data: ImuData, bias: np.ndarray) -> str | None:
 
 def _bias0(data: ImuData, initial: bool, notes: list[str],
            warnings: list[str] | None = None) -> np.ndarray:
+    """The pre-flight gyro bias to remove (:func:`initial_bias`; zeros when ``initial`` is
+    False or there is no rest: :func:`_removed` tells the two apart)."""
+    return _removed(data, initial, notes, warnings)[0]
+
+
+def _removed(data: ImuData, initial: bool, notes: list[str],
+             warnings: list[str] | None = None) -> tuple[np.ndarray, bool]:
+    """:func:`_bias0` and whether a pre-flight bias was found (and so removed)."""
     if not initial:
-        return np.zeros(3)
+        return np.zeros(3), False
     b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
     if b is None:
         notes.append("the recording does not start still: no pre-flight gyro bias removed")
-        return np.zeros(3)
+        return np.zeros(3), False
     notes.append(f"pre-flight gyro bias removed: {np.round(np.degrees(b), 4).tolist()} deg/s")
     w = calibrated_bias_warning(data, b)
     if w and warnings is not None:
         warnings.append(w)
-    return b
+    return b, True
 
 
 def _at_limit_warnings(method: str, bias: np.ndarray, limit_rad_s: float,
@@ -183,12 +192,15 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
     if isinstance(s, AccelFuse):
         return FuseResult("accel", tilt_quaternion(a), None, notes)
     if isinstance(s, GyroFuse):
-        b = _bias0(data, s.initial_bias, notes, warnings)
+        b, removed = _removed(data, s.initial_bias, notes, warnings)
         q0 = initial_attitude(a, fs)
         # g − b a block at a time, the constant bias a read-only view (issue 19 item 5)
         q = euler_kinematics(g, t, q0, bias=b) if s.kinematics == "euler" else \
             strapdown(g, t, q0, bias=b)
-        return FuseResult("gyro", q, np.broadcast_to(b, (len(t), 3)), notes, warnings=warnings)
+        # its estimate is the pre-flight bias it subtracted; none subtracted: no estimate
+        # (None, fuse --json's null), not zeros (docs/conventions.md §3.5)
+        return FuseResult("gyro", q, np.broadcast_to(b, (len(t), 3)) if removed else None,
+                          notes, warnings=warnings)
     b = _bias0(data, s.initial_bias, notes, warnings)
     k = s.gain_at(fs)
     if s.time_constant_s is not None:

@@ -177,9 +177,15 @@ def fuse_cmd(
     if rmse is not None:
         console.print(f"  inclination RMSE against ground truth: [bold]{rmse:.3f}°[/]")
     if result.method == "gyro":
-        # its "bias" (--json's gyro_bias_estimate) is only the pre-flight one it subtracted
-        # (the note above), constant, or zeros: not an estimate of its own
-        console.print("  gyro bias estimate: none (this method does not estimate it)")
+        # its estimate (--json's gyro_bias_estimate) is the pre-flight one it subtracted (the
+        # note above), constant, or none (null): it learns none of its own
+        if result.bias is None:
+            console.print("  gyro bias estimate: none (no pre-flight rest to take it from; "
+                          "this method learns none of its own)")
+        else:
+            console.print("  gyro bias estimate: the pre-flight one it removed, constant: "
+                          f"{np.round(np.degrees(np.asarray(result.bias)[-1]), 4).tolist()} "
+                          "deg/s")
     elif result.bias is not None:
         b = np.degrees(np.atleast_2d(result.bias)[-1])
         sig = "" if result.bias_sigma is None else \
