@@ -4,6 +4,7 @@ commands' JSON to the last digit; corrupt files are error rows; outliers across 
 from __future__ import annotations
 
 import json
+import math
 import os
 import socket
 import subprocess
@@ -383,3 +384,34 @@ def test_batch_fuse_keeps_each_files_warnings_in_the_table_and_the_summaries(tmp
     assert "<th>warnings</th>" in page
     assert "AHR2: the last record is cut short (file truncated)" in page
     assert "the logger dropped data 1 time(s)" in page
+
+
+def test_batch_fuse_table_leaves_out_a_bias_column_no_file_has(tmp_path, monkeypatch):
+    """`batch fuse --method complementary` showed a gyro-bias x/y/z column of "—" only (the
+    method estimates none); it is left out of the console table, while a method with one keeps
+    it with the numbers of --json, and the summary CSV's columns are those of the parameters
+    (docs/batch.md), whatever the table shows."""
+    import csv
+
+    flight = ROOT / "sample_logs" / "flight.mcap"
+    monkeypatch.setenv("COLUMNS", "200")
+    for method, has_bias in (("complementary", False), ("quaternion", True)):
+        args = ("batch", "fuse", str(flight), "--method", method, "--workers", "0")
+        doc = json.loads(run_here(*args, "--json").stdout)
+        out = tmp_path / f"{method}.csv"
+        proc = run_here(*args, "-o", str(out))
+        header = "\n".join(ln for ln in proc.stdout.splitlines() if "┃" in ln)
+        row = next(ln for ln in proc.stdout.splitlines() if "flight.mcap" in ln and "│" in ln)
+        rmse = doc["results"][0]["inclination_rmse_deg"]
+        assert f"{rmse:.3f}" in row.split("│")[4], row
+        assert ("bias" in header) is has_bias, header
+        assert ("—" in row) is False, row
+        with open(out, newline="") as f:
+            names = next(csv.reader(f))
+        assert names == ["file", "board", "ok", "error", *doc["parameters"], "outliers",
+                         "warnings"]
+        assert ("gyro_bias_estimate_x" in names) is has_bias
+        if has_bias:
+            b = doc["results"][0]["gyro_bias_estimate"]
+            cells = [c.strip() for c in row.split("│")[5:8]]
+            assert cells == [f"{math.degrees(v):.4f}" for v in b], (cells, b)

@@ -205,6 +205,19 @@ def display_columns(command: str, doc: dict[str, Any]) -> list[tuple[str, str, f
     return [(n, n, 1.0, "%.4g") for n in names[:8]]
 
 
+def with_values(cols: list[tuple[str, str, float, str]], doc: dict[str, Any]
+                ) -> list[tuple[str, str, float, str]]:
+    """The display columns less each group (:func:`display_groups`: an x/y/z triple goes
+    whole) no file has a value for: the gyro bias of a method that estimates none (fuse
+    --method complementary) would be a column of "—" only. The console table's; the summary
+    CSV keeps its columns (docs/batch.md). When no file has any, the first group stays (the
+    table keeps a column of numbers: a failed file's "failed" goes there)."""
+    have = {k for v in doc.get("values", {}).values() for k in v}
+    groups = display_groups(cols)
+    kept = [g for g in groups if any(c[1] in have for c in g)] or groups[:1]
+    return [c for g in kept for c in g]
+
+
 def display_groups(cols: list[tuple[str, str, float, str]]
                    ) -> list[list[tuple[str, str, float, str]]]:
     """The display columns with each x/y/z triple (parameters ending _x, _y, _z in a row)

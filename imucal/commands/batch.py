@@ -162,9 +162,9 @@ def _write_summary(path: Path, command: str, doc: dict[str, Any]) -> None:
 
 
 def _print(command: str, doc: dict[str, Any]) -> None:
-    from imucal.batch.summary import display_columns, display_groups, row_warnings
+    from imucal.batch.summary import display_columns, display_groups, row_warnings, with_values
 
-    cols = display_columns(command, doc)
+    cols = with_values(display_columns(command, doc), doc)  # no column of "—" only
     title = (f"batch {command}: {len(doc['results'])} files, {len(doc['boards'])} boards, "
              f"{doc['failed']} failed")
     t, _least = _table(title, doc, [[c] for c in cols])
