@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import pytest
 from conftest import ROOT, run_here
@@ -40,7 +41,10 @@ def test_offline_vqf_without_rest_is_warned(norest):
     assert out["inclination_rmse_deg"] > 10  # 23.3°: the warning is about a real error
     w = [x for x in out["warnings"] if NO_REST in x]
     assert len(w) == 1 and w[0].startswith("vqf-offline: ") and "±20 deg/s" in w[0], out
-    assert "σ says so" not in w[0]  # VQF reports no σ here
+    # VQF's own σ (biasSigma) widened by the bias an uncalibrated board may have (±20 deg/s
+    # uniform: 20/√3 = 11.5 deg/s), as the quaternion filter's and the smoother's are
+    assert "(its σ says so)" in w[0]
+    assert min(out["gyro_bias"]["final_sigma"]) > math.radians(20.0) / math.sqrt(3.0)
     # online VQF's estimate sits at its limit: that warning, not a second one
     out = json.loads(run_here("fuse", path, "--method", "vqf", "--reference", ref,
                               "--json").stdout)

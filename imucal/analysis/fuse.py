@@ -361,14 +361,21 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                                data, b_rest, b_first is not None or rested, rest_sigma)
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings)
-        q, bq, rest = vqf_run(g, a, t, offline=s.offline, bias=b)  # (no N×3 g − b)
+        q, bq, rest, sig = vqf_run(g, a, t, offline=s.offline, bias=b,  # (no N×3 g − b)
+                                   sigma_rows=bias_rows)
         at_limit = _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
         warnings += at_limit
+        # VQF's σ is one value, its worst direction's: given on every axis (the same N×3
+        # shape as the other methods' σ; docs/conventions.md §3.5). Its estimate starts at
+        # the pre-flight bias with VQF's prior about it, so it is the σ of the sum.
+        sigma3 = np.repeat(sig[:, None], 3, axis=1)
+        del sig
         if bias_rows is not None:
-            fused = FuseResult(s.method, q, bq[bias_rows] + b, notes, warnings=warnings,
+            fused = FuseResult(s.method, q, bq[bias_rows] + b, notes, sigma3, warnings=warnings,
                                bias_rows=bias_rows)
         else:
-            fused = FuseResult(s.method, q, np.add(bq, b, out=bq), notes, warnings=warnings)
+            fused = FuseResult(s.method, q, np.add(bq, b, out=bq), notes, sigma3,
+                               warnings=warnings)
         if not np.any(b) and not rest.any() and not at_limit:
             # no pre-flight bias and no rest VQF learnt one at: its estimate (within ±2 deg/s)
             # comes from motion alone, an uncalibrated board's bias up to ±20 deg/s (session 4,

@@ -11,23 +11,27 @@ from imucal.errors import ImucalError
 BLOCK = quat.BLOCK
 """Samples per ``VQF.updateBatch`` call of the online filter: its state persists from call to
 call, so block after block is the one whole-recording call to the bit, without its full-length
-outputs the caller does not use (the bias σ: 8 B per sample) nor the gyro less the bias
-removed first (24 B per sample; issue 19 item 5)."""
+outputs the caller does not use (the bias σ at rows not asked for: 8 B per sample) nor the gyro
+less the bias removed first (24 B per sample; issue 19 item 5)."""
 
 
 def vqf_attitude(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False,
                  bias: np.ndarray | None = None):
     """Attitude (N×4) and bias (N×3) from VQF (:func:`vqf_run`)."""
-    q, b, _ = vqf_run(gyro, accel, t, offline, bias)
+    q, b, _, _ = vqf_run(gyro, accel, t, offline, bias)
     return q, b
 
 
 def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False,
-            bias: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Attitude (N×4), bias (N×3, rad/s) and VQF's rest detection (N, bool: where it learnt
-    the bias at rest; never, and its estimate comes from motion alone) of ``gyro − bias``
-    (``bias``: 3 values, rad/s, removed first; None: none). Online: a block of :data:`BLOCK`
-    samples at a time (:func:`vqf_run_reference` is the one call on whole arrays)."""
+            bias: np.ndarray | None = None, sigma_rows: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Attitude (N×4), bias (N×3, rad/s), VQF's rest detection (N, bool: where it learnt
+    the bias at rest; never, and its estimate comes from motion alone) and the bias' 1σ (rad/s:
+    VQF's ``biasSigma``, one value per sample, the uncertainty in the worst direction, from an
+    upper bound of its covariance's largest eigenvalue) of ``gyro − bias`` (``bias``: 3 values,
+    rad/s, removed first; None: none). ``sigma_rows`` (ascending sample indices): the σ at
+    those rows only; None: every sample. Online: a block of :data:`BLOCK` samples at a time
+    (:func:`vqf_run_reference` is the one call on whole arrays)."""
     try:
         from vqf import VQF, offlineVQF
     except ImportError:  # pragma: no cover - vqf is a dependency
@@ -39,12 +43,16 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
         a = np.ascontiguousarray(accel, dtype=np.float64)
         out = offlineVQF(g, a, None, ts)
         del g, a
+        sig = np.asarray(out["biasSigma"])
         return np.asarray(out["quat6D"]), np.asarray(out["bias"]), \
-            np.asarray(out["restDetected"], bool)
+            np.asarray(out["restDetected"], bool), \
+            sig if sigma_rows is None else sig[sigma_rows]
     n = len(gyro)
     q = np.empty((n, 4))
     bq = np.empty((n, 3))
     rest = np.empty(n, bool)
+    rows = np.arange(n) if sigma_rows is None else np.asarray(sigma_rows)
+    sigma = np.empty(len(rows))
     f = VQF(ts)
     for s in range(0, n, BLOCK):
         g = np.ascontiguousarray(gyro[s:s + BLOCK] if b is None else gyro[s:s + BLOCK] - b,
@@ -53,12 +61,14 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
         q[s:s + BLOCK] = r["quat6D"]
         bq[s:s + BLOCK] = r["bias"]
         rest[s:s + BLOCK] = r["restDetected"]
-    return q, bq, rest
+        i, j = np.searchsorted(rows, [s, s + BLOCK])
+        sigma[i:j] = r["biasSigma"][rows[i:j] - s]
+    return q, bq, rest, sigma
 
 
 def vqf_run_reference(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray,
                       offline: bool = False, bias: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`vqf_run` by one ``updateBatch`` (or ``offlineVQF``) call on whole arrays."""
     from vqf import VQF, offlineVQF
 
@@ -68,4 +78,4 @@ def vqf_run_reference(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray,
     a = np.ascontiguousarray(accel, dtype=np.float64)
     out = offlineVQF(g, a, None, ts) if offline else VQF(ts).updateBatch(g, a)
     return np.asarray(out["quat6D"]), np.asarray(out["bias"]), \
-        np.asarray(out["restDetected"], bool)
+        np.asarray(out["restDetected"], bool), np.asarray(out["biasSigma"])
