@@ -171,3 +171,48 @@ def test_drift_bias_abstains_on_what_the_recording_does_not_observe():
     # vertical: held where the rest put it, and the σ says so
     assert np.abs(b[late, 2] - b_true[0, 2]).max() < 3e-4
     assert np.all(np.abs(b[late, 2] - b_true[late, 2]) < 2 * sigma[late, 2])
+
+
+def _manoeuvring(seed: int):
+    """:func:`_tumbling` with a warming bias and three 8 s manoeuvres of 2 m/s² horizontal
+    acceleration (a half sine, slow enough for the accelerometer's low-pass to keep most of
+    it): the gyro, the accelerometer, t, the true bias and the temperature."""
+    t, w, accel, q = _tumbling(seed=seed)
+    temp = 25.0 + 3.0 * (1.0 - np.exp(-t / 100.0))
+    b_true = np.array([0.004, -0.003, 0.005])[None] \
+        + np.array([0.0008, -0.0005, 0.0006])[None] * (temp - 25.0)[:, None]
+    rng = np.random.default_rng(10 + seed)
+    gyro = w + b_true + rng.normal(0, 0.003, w.shape)
+    a_w = np.zeros((len(t), 3))
+    for t0 in (30.0, 62.0, 95.0):
+        m = (t >= t0) & (t < t0 + 8.0)
+        a_w[m, 0] = 2.0 * np.sin(np.pi * (t[m] - t0) / 8.0)
+        a_w[m, 1] = a_w[m, 0] * math.cos(rng.uniform(0, 2 * np.pi))
+    return gyro, accel + quat.rotate_inverse(q, a_w), t, b_true, temp
+
+
+def test_drift_bias_weighs_down_the_nodes_a_manoeuvre_moves():
+    """The accelerometer's node residuals taken as Student-t (accel_dof, the default 4): the
+    few nodes the manoeuvres move are weighed down instead of widening every node's σ, so the
+    bias is found about 2.5–6× closer to the truth than with Gaussian residuals (accel_dof
+    None: RMS 0.92 / 1.65 mrad/s on seeds 0 / 2, against 0.16 / 0.60), and its σ still covers
+    the error."""
+    import dataclasses
+
+    from imucal.algo.attitude.drift_smoother import DEFAULT_DRIFT
+
+    for seed in (0, 2):
+        gyro, accel, t, b_true, temp = _manoeuvring(seed)
+        rms = {}
+        for dof in (None, 4.0):
+            b, sigma, _ = drift_bias(gyro, accel, t, 100.0, b_true[0] + 0.002, t < 5.0,
+                                     np.zeros(len(t), bool), 3.0, np.full(3, math.radians(0.5)),
+                                     math.radians(0.16), temp,
+                                     dataclasses.replace(DEFAULT_DRIFT, accel_dof=dof))
+            err = np.abs(b - b_true)
+            rms[dof] = float(np.sqrt(np.mean(err ** 2)))
+            if dof is not None:
+                assert DEFAULT_DRIFT.accel_dof == dof
+                assert err.max() < 1.5e-3, (seed, err.max(axis=0))
+                assert np.mean(err < 2 * sigma) > 0.99
+        assert rms[4.0] < 0.5 * rms[None], (seed, rms)

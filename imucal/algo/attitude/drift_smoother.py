@@ -28,7 +28,12 @@ like a bias: without it BROAD's hand-held rotations moved the bias by 6 mrad/s b
 rests that agree. It is a nuisance, not applied to the attitude (applied, it cost inclination
 on the simulated flights, whose gyro is calibrated, and on BROAD's fast trials). The
 accelerometer's measurement σ is the recording's: maximum likelihood, by EM on the smoothed
-residuals. The linearisation is refined by integrating again with the new bias
+residuals, which are taken as Student-t (``accel_dof``: a node's σ² over a weight that EM
+estimates with σ), because a manoeuvre's linear acceleration that the low-pass keeps is not
+Gaussian: a few nodes 10× off (a drone's 15–42 mrad against its hovers' 1–6) widened every
+node's σ under a Gaussian, and the hovers' tilt then weighed too little against the rests to
+hold the temperature coefficient (drone seed 2: its vertical one fitted +30 where it is −31
+mdeg/s/°C, 16.8° of yaw; weighed, 13.2°). The linearisation is refined by integrating again with the new bias
 (``iterations``).
 
 Right or abstains: a direction of the constants (k, S) that the recording does not determine
@@ -68,6 +73,13 @@ class DriftSmootherSettings:
     """EM updates of the accelerometer's measurement σ per run."""
     accel_sigma0_rad: float = 0.02
     """Starting value of that σ, rad (EM moves it to the recording's)."""
+    accel_dof: float | None = 4.0
+    """Degrees of freedom ν of the Student-t the accelerometer's node residuals are taken to
+    follow (a Gaussian scale mixture: each node's σ² the recording's over a weight u_j, EM's
+    E-step u_j = (ν + 2)/(ν + r_j²), r_j its residual over that σ, both axes), so that the few
+    nodes a manoeuvre leaves its linear acceleration in (a drone's: 15–42 mrad where its hovers
+    give 1–6) are weighed down instead of widening every node's σ; None: Gaussian (every
+    u_j = 1). ν = 4: heavy tails with a finite variance, the usual robust choice."""
     rate_random_walk: float = 2.0e-5
     """The gyro's bias random walk besides the temperature, rad/s/√s (the MPU-6050 model of
     imucal.sim.sensor_model)."""
@@ -97,6 +109,9 @@ class DriftSmootherSettings:
             raise ImucalError(f"drift smoother step_s {self.step_s!r}: must be positive")
         if self.iterations < 1 or self.em_iterations < 1:
             raise ImucalError("drift smoother iterations and em_iterations must be at least 1")
+        if self.accel_dof is not None and not self.accel_dof > 0:
+            raise ImucalError(f"drift smoother accel_dof {self.accel_dof!r}: must be positive "
+                              "(or None for Gaussian residuals)")
 
 
 DEFAULT_DRIFT = DriftSmootherSettings()
@@ -398,6 +413,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     p_lin = np.zeros(n_p)
     scale = np.zeros((3, 3))
     sig_a = s.accel_sigma0_rad
+    u_acc = np.ones(J)  # the nodes' Student-t weights (accel_dof), kept from run to run
     # memory (issue 19 item 5): what is N-long is freed as soon as it is used, computed in
     # place, and summed node block by node block; every sum adds in the order it did
     for _ in range(s.iterations):
@@ -455,7 +471,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         for _em in range(s.em_iterations):
             meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
             for j in range(J):
-                at_j = [(h_acc, y_acc[j], sig_a ** 2 * acc_var[j] * np.eye(2))] \
+                at_j = [(h_acc, y_acc[j], sig_a ** 2 * acc_var[j] / u_acc[j] * np.eye(2))] \
                     if acc_ok[j] else []
                 if j in rest_meas:
                     at_j.append(rest_meas[j])
@@ -465,8 +481,10 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
             if len(ok) >= 3:  # EM: σ² = E[|y − Hx|²]/2 over the smoothed distribution
                 e = y_acc[ok] - xs[ok, 0:3] @ h_theta.T
                 tr = np.einsum("ij,njk,ik->n", h_theta, Ps[ok, 0:3, 0:3], h_theta)
-                sig_a = math.sqrt(max(float(np.mean((np.sum(e * e, axis=1) + tr)
-                                                    / acc_var[ok])) / 2.0, 1e-10))
+                r2 = (np.sum(e * e, axis=1) + tr) / acc_var[ok]
+                if s.accel_dof is not None:  # E-step of the scale mixture, then σ² given it
+                    u_acc[ok] = (s.accel_dof + 2.0) / (s.accel_dof + r2 / sig_a ** 2)
+                sig_a = math.sqrt(max(float(np.mean(u_acc[ok] * r2)) / 2.0, 1e-10))
         if n_p:
             # abstain where the recording does not determine p (module docstring): in prior-
             # whitened coordinates, directions whose posterior variance is above half the prior's
