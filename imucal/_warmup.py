@@ -58,6 +58,7 @@ def compile_kernels(n: int = 3000, part: str | None = None) -> list[str]:
         drift_smoother,
         gyro_integration,
         offline_bias,
+        offline_vqf,
         preflight,
         quaternion_filter,
         smoother,
@@ -78,7 +79,7 @@ def compile_kernels(n: int = 3000, part: str | None = None) -> list[str]:
     if part in (None, "others"):
         _others(n, rate, t, gyro, accel, q0)
     modules = (allan, clipped_stats, integration, compensation, complementary,
-               gyro_integration, offline_bias, preflight, quaternion_filter, smoother,
+               gyro_integration, offline_bias, offline_vqf, preflight, quaternion_filter, smoother,
                drift_smoother, csv_format, serial_protocol, ulog)
     return sorted(f"{m.__name__}.{k}" for m in modules for k, v in vars(m).items()
                   if _compiled(v))
@@ -94,6 +95,7 @@ def _others(n: int, rate: float, t: Any, gyro: Any, accel: Any, q0: Any) -> None
         complementary,
         gyro_integration,
         offline_bias,
+        offline_vqf,
         preflight,
     )
     from imucal.io import csv_format
@@ -103,6 +105,7 @@ def _others(n: int, rate: float, t: Any, gyro: Any, accel: Any, q0: Any) -> None
     gyro_integration.strapdown(gyro, t, q0)
     gyro_integration.euler_kinematics(gyro, t, q0)
     compensation.compensation(gyro, accel, t, rate)
+    offline_vqf.warm_up(gyro, accel, 1.0 / rate)  # fuse --method vqf-offline (no vqf needed)
     offline_bias.rest_mask(gyro, accel, rate)
     preflight.preflight_loop(gyro, accel, t, q0)
     # calibration: the moves' integration, the still intervals' clipped means

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from imucal.algo import quaternion as quat
+from imucal.algo.attitude.offline_vqf import offline_vqf
 from imucal.errors import ImucalError
 
 BLOCK = quat.BLOCK
@@ -30,23 +31,17 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
     VQF's ``biasSigma``, one value per sample, the uncertainty in the worst direction, from an
     upper bound of its covariance's largest eigenvalue) of ``gyro − bias`` (``bias``: 3 values,
     rad/s, removed first; None: none). ``sigma_rows`` (ascending sample indices): the σ at
-    those rows only; None: every sample. Online: a block of :data:`BLOCK` samples at a time
-    (:func:`vqf_run_reference` is the one call on whole arrays)."""
+    those rows only; None: every sample. Online: a block of :data:`BLOCK` samples at a time;
+    offline: :func:`~imucal.algo.attitude.offline_vqf.offline_vqf`, also a block at a time
+    (:func:`vqf_run_reference` is the package's one call on whole arrays)."""
     try:
-        from vqf import VQF, offlineVQF
+        from vqf import VQF
     except ImportError:  # pragma: no cover - vqf is a dependency
         raise ImucalError("the vqf method needs the vqf package: pip install vqf") from None
     ts = float(np.median(np.diff(t)))
     b = None if bias is None else np.asarray(bias, np.float64)
-    if offline:  # the whole recording at once (its backward pass needs it)
-        g = np.ascontiguousarray(gyro if b is None else gyro - b, dtype=np.float64)
-        a = np.ascontiguousarray(accel, dtype=np.float64)
-        out = offlineVQF(g, a, None, ts)
-        del g, a
-        sig = np.asarray(out["biasSigma"])
-        return np.asarray(out["quat6D"]), np.asarray(out["bias"]), \
-            np.asarray(out["restDetected"], bool), \
-            sig if sigma_rows is None else sig[sigma_rows]
+    if offline:  # offlineVQF's result to the bit, a block at a time (its own: ≈ 170 B/sample)
+        return offline_vqf(gyro, accel, ts, b, sigma_rows)
     n = len(gyro)
     q = np.empty((n, 4))
     bq = np.empty((n, 3))
