@@ -1,6 +1,7 @@
 """Offline VQF (Laidig & Seel 2023: the ``vqf`` package's ``offlineVQF``, 6D) a block at a time,
-the package's own result to the bit with ≈ 8 bytes per sample of its own instead of ≈ 170
-(issue 19 item 5).
+the package's own result to the bit with its outputs and a block's temporaries (≈ 45 MB
+whatever the length) instead of ≈ 170 bytes per sample more (issue 19 item 5;
+``bench/bench_vqf_offline.py``).
 
 ``offlineVQF`` runs the online filter forward and, from a reset, backward over the gyro
 negated; at every sample it averages the two bias estimates by their covariances,
@@ -370,19 +371,25 @@ def _coefficients(f) -> np.ndarray:
                     np.float64)
 
 
+class _NotReproduced(Exception):
+    """The covariance recomputed from the online filter's outputs is not its own."""
+
+
 def _state(f) -> tuple[np.ndarray, np.ndarray]:
     """The online filter's bias covariance and rotation low-pass state (copies)."""
     st = f.state
-    return (np.array(st["biasP"], np.float64),
-            np.array(st["motionBiasEstRLpState"], np.float64))
+    try:
+        out = (np.array(st["biasP"], np.float64),
+               np.array(st["motionBiasEstRLpState"], np.float64))
+    except (KeyError, TypeError, ValueError):  # a build without motion bias estimation
+        raise _NotReproduced from None
+    if out[0].shape != (9,) or out[1].shape != (18,):
+        raise _NotReproduced
+    return out
 
 
 def _same(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> bool:
     return all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b, strict=True))
-
-
-class _NotReproduced(Exception):
-    """The covariance recomputed from the online filter's outputs is not its own."""
 
 
 def offline_vqf(gyro: np.ndarray, accel: np.ndarray, ts: float,
@@ -397,14 +404,15 @@ def offline_vqf(gyro: np.ndarray, accel: np.ndarray, ts: float,
     try:
         return _blocked(gyro, accel, ts, bias, sigma_rows, block)
     except _NotReproduced:
-        from vqf import offlineVQF
+        pass  # (outside the handler: its traceback would keep the blocks' arrays alive)
+    from vqf import offlineVQF
 
-        g = np.ascontiguousarray(gyro if bias is None else gyro - np.asarray(bias, np.float64),
-                                 dtype=np.float64)
-        out = offlineVQF(g, np.ascontiguousarray(accel, dtype=np.float64), None, ts)
-        sig = np.asarray(out["biasSigma"])
-        return np.asarray(out["quat6D"]), np.asarray(out["bias"]), \
-            np.asarray(out["restDetected"], bool), sig if sigma_rows is None else sig[sigma_rows]
+    g = np.ascontiguousarray(gyro if bias is None else gyro - np.asarray(bias, np.float64),
+                             dtype=np.float64)
+    out = offlineVQF(g, np.ascontiguousarray(accel, dtype=np.float64), None, ts)
+    sig = np.asarray(out["biasSigma"])
+    return np.asarray(out["quat6D"]), np.asarray(out["bias"]), \
+        np.asarray(out["restDetected"], bool), sig if sigma_rows is None else sig[sigma_rows]
 
 
 def _blocked(gyro: np.ndarray, accel: np.ndarray, ts: float, bias: np.ndarray | None,
