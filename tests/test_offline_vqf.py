@@ -37,7 +37,7 @@ def _peer(gyro, accel, ts, bias=None):
 def _assert_same(gyro, accel, ts, bias=None, blocks=(ov.BLOCK, 997)):
     want = _peer(gyro, accel, ts, bias)
     for block in blocks:
-        got = ov.offline_vqf(gyro, accel, ts, bias, block=block)
+        got = ov.offline_vqf(gyro, accel, ts, bias, block=block, whole_below=0)
         for name, x, y in zip(("q", "bias", "rest", "sigma"), got, want, strict=True):
             assert x.shape == y.shape and np.array_equal(x, y), (name, block)
     return want
@@ -91,7 +91,7 @@ def test_edge_inputs_equal_offline_vqf():
     _assert_same(g, a, 0.01, np.array([0.01, -0.02, 0.005]), blocks=(ov.BLOCK, 1, 333))
     _assert_same(g[:1], a[:1], 0.01)
     _assert_same(g[:200], a[:200], 0.001, blocks=(7,))
-    q, b, rest, sigma = ov.offline_vqf(g[:0], a[:0], 0.01)
+    q, b, rest, sigma = ov.offline_vqf(g[:0], a[:0], 0.01, whole_below=-1)
     assert q.shape == (0, 4) and b.shape == (0, 3) and rest.shape == sigma.shape == (0,)
 
 
@@ -99,7 +99,7 @@ def test_sigma_rows():
     d = load_imu(ROOT / "sample_logs" / "flight.mcap")
     ts = float(np.median(np.diff(d.t)))
     rows = np.array([0, 1, 998, 999, 1000, 4321, d.n - 1])
-    sigma = ov.offline_vqf(d.gyro, d.accel, ts, sigma_rows=rows, block=999)[3]
+    sigma = ov.offline_vqf(d.gyro, d.accel, ts, sigma_rows=rows, block=999, whole_below=0)[3]
     assert np.array_equal(sigma, _peer(d.gyro, d.accel, ts)[3][rows])
 
 
@@ -126,7 +126,8 @@ def test_a_covariance_not_reproduced_hands_over_to_the_package(monkeypatch):
         p[0] += 1e-9
 
     monkeypatch.setattr(ov, "bias_covariance", off)
-    for x, y in zip(ov.offline_vqf(g, a, 0.01, block=1000), _peer(g, a, 0.01), strict=True):
+    for x, y in zip(ov.offline_vqf(g, a, 0.01, block=1000, whole_below=0), _peer(g, a, 0.01),
+                    strict=True):
         assert np.array_equal(x, y)
     assert calls == [1000]  # the first block checked refused it
 
@@ -144,7 +145,7 @@ g = rng.normal(0.0, 0.3, (n, 3))
 a = rng.normal(0.0, 0.2, (n, 3)) + [0.3, -0.2, 9.8]
 g[600:1100] = 0.01
 a[600:1100] = [0.1, 0.2, 9.8]
-got = ov.offline_vqf(g, a, 0.005, block=400)
+got = ov.offline_vqf(g, a, 0.005, block=400, whole_below=0)
 o = offlineVQF(g, a, None, 0.005)
 want = (o["quat6D"], o["bias"], o["restDetected"], o["biasSigma"])
 print(json.dumps([bool(np.array_equal(x, y)) for x, y in zip(got, want)] + ["numba" in sys.modules]))

@@ -41,6 +41,12 @@ from imucal.algo import quaternion as quat
 BLOCK = quat.BLOCK
 """Samples per block: the passes' temporaries are a block's (≈ 200 B per sample of it)."""
 
+WHOLE_BELOW = 4 * BLOCK
+"""Up to this many samples :func:`offline_vqf` calls the package's ``offlineVQF`` on whole
+arrays (the same bits): its ≈ 170 B per sample are then no more than the blocks' temporaries
+(≈ 45 MB), and a short recording does not load the kernels (≈ 1.5 s the first time in a
+process; issue 19 item 3)."""
+
 EPS = 2.220446049250313e-16
 """The double epsilon, VQF's threshold of a zero norm and of a singular matrix."""
 
@@ -394,17 +400,19 @@ def _same(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) ->
 
 def offline_vqf(gyro: np.ndarray, accel: np.ndarray, ts: float,
                 bias: np.ndarray | None = None, sigma_rows: np.ndarray | None = None,
-                block: int = BLOCK) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                block: int = BLOCK, whole_below: int = WHOLE_BELOW
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``vqf.offlineVQF(gyro − bias, accel, None, ts)``'s 6D attitude (n×4), bias (n×3, rad/s,
     of ``gyro − bias``), rest flags (n) and bias σ (``biasSigma``, rad/s) at ``sigma_rows``
     (ascending sample indices; None: every sample), to the bit, ``block`` samples at a time
-    (see the module's docstring). ``bias``: 3 values removed first (None: none). Falls back to
-    the package's ``offlineVQF`` on whole arrays if its online class's covariance cannot be
-    reproduced (another version of the package)."""
-    try:
-        return _blocked(gyro, accel, ts, bias, sigma_rows, block)
-    except _NotReproduced:
-        pass  # (outside the handler: its traceback would keep the blocks' arrays alive)
+    (see the module's docstring). ``bias``: 3 values removed first (None: none). The package's
+    ``offlineVQF`` on whole arrays gives them up to ``whole_below`` samples, and if its online
+    class's covariance cannot be reproduced (another version of the package)."""
+    if len(gyro) > whole_below:
+        try:
+            return _blocked(gyro, accel, ts, bias, sigma_rows, block)
+        except _NotReproduced:
+            pass  # (outside the handler: its traceback would keep the blocks' arrays alive)
     from vqf import offlineVQF
 
     g = np.ascontiguousarray(gyro if bias is None else gyro - np.asarray(bias, np.float64),
