@@ -35,6 +35,15 @@ class _Console(Console):
 console = _Console(highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, highlight=False)
 
+
+def status_console(*outputs: Path | str | None) -> Console:
+    """Where a command prints what it wrote: standard error when one of its outputs is the
+    standard output (`-o /dev/stdout | mcap info -`), whose bytes are then the output's alone;
+    else :data:`console`."""
+    from imucal.io.output import is_own_stdout
+
+    return err_console if any(o is not None and is_own_stdout(o) for o in outputs) else console
+
 InputPath = Annotated[
     Path,
     typer.Argument(

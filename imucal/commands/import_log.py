@@ -13,9 +13,9 @@ from imucal.commands.common import (
     JsonFlag,
     LogTopic,
     RosImuFlag,
-    console,
     load_input,
     print_json,
+    status_console,
     warn,
 )
 from imucal.errors import ImucalError
@@ -76,10 +76,11 @@ def import_cmd(
     if json_out:
         print_json(obj)
         return
-    console.print(f"[green]wrote[/] {output}: {res.samples:,} samples of {res.source} "
-                  f"(±{res.accel_range_g} g, ±{res.gyro_range_dps} deg/s counts; rounding ≤ "
-                  f"{res.max_error_accel_mps2:.2g} m/s², {res.max_error_gyro_rads:.2g} rad/s)"
-                  + (", with /imu/data" if ros_imu else ""))
+    status_console(output).print(
+        f"[green]wrote[/] {output}: {res.samples:,} samples of {res.source} "
+        f"(±{res.accel_range_g} g, ±{res.gyro_range_dps} deg/s counts; rounding ≤ "
+        f"{res.max_error_accel_mps2:.2g} m/s², {res.max_error_gyro_rads:.2g} rad/s)"
+        + (", with /imu/data" if ros_imu else ""))
 
 
 def register(app) -> None:

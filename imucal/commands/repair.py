@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from imucal.commands.common import console
+from imucal.commands.common import status_console
 from imucal.errors import ImucalError
 
 
@@ -39,7 +39,8 @@ def repair_cmd(
     refuse_what_repair_does_not_take(broken)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        session = read_session(broken, check_blocks=True)  # a damaged checksum is fixed too
+        session = read_session(broken, check_blocks=True,  # a damaged checksum is fixed too
+                               restore_metadata=True)
     if session.truncated and session.samples == 0:
         from imucal.io.load import no_samples_reason
 
@@ -48,18 +49,19 @@ def repair_cmd(
     with atomic_output(output) as tmp:
         write_session(tmp, session, extra_metadata=repair_metadata(session, broken.name))
     name, out = escape(broken.name), escape(str(output))
+    say = status_console(output)
     if session.truncated:
         from imucal.session.reader import describe_lost
 
         problem = escape(truncation_reason(session))
         lost = describe_lost(session.lost_messages)
-        console.print(
+        say.print(
             f"[yellow]repaired[/] {name}: {problem}. Recovered {session.samples:,} "
             f"samples ({session.recovered_bytes:,} of {session.file_bytes:,} bytes)"
             f"{'; lost ' + escape(lost) + ' (recorded in the copy)' if lost else ''}; "
             f"wrote {out}")
     else:
-        console.print(f"[green]{name} was complete[/]; wrote an identical session to "
+        say.print(f"[green]{name} was complete[/]; wrote an identical session to "
                       f"{out} ({session.samples:,} samples)")
 
 

@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from imucal.commands.common import CompressionOption, RosImuFlag, console
+from imucal.commands.common import CompressionOption, RosImuFlag, status_console
 from imucal.session.compression import Compression
 from imucal.sim.scenarios import Scenario
 
@@ -92,14 +92,14 @@ def simulate_cmd(
     )
     sim = simulate(settings)
     with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
-                  TimeRemainingColumn(), console=console, transient=True,
+                  TimeRemainingColumn(), console=status_console(output), transient=True,
                   disable=sim.n_out < 200_000) as progress:
         task = progress.add_task(scenario_name, total=sim.n_out)
         with atomic_output(output) as tmp:
             n = sim.write(tmp, compression=Compression(compression).mcap_name,
                           progress=lambda k: progress.update(task, completed=k), ros_imu=ros_imu)
     cfg = sim.config
-    console.print(
+    status_console(output).print(
         f"[green]wrote[/] {escape(str(output))}: {scenario_name}, {n} samples"
         f"{f' ({sim.n_out - n} dropped)' if n < sim.n_out else ''}, "
         f"{(sim.n_out - 1) / sim.true_rate:.1f} s at {cfg.rate_hz:g} Hz (±{cfg.accel_range_g} g, "

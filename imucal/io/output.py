@@ -168,6 +168,16 @@ def _special_kind(mode: int) -> str:
     return "a special file"
 
 
+def is_own_stdout(path: str | Path) -> bool:
+    """Whether ``path`` is this process's standard output (``-o /dev/stdout``, or the file or
+    pipe it goes to): then nothing else may be printed there."""
+    try:
+        st, own = os.stat(path), os.fstat(1)
+    except (OSError, ValueError):
+        return False
+    return (st.st_dev, st.st_ino) == (own.st_dev, own.st_ino)
+
+
 def _writable_special(path: Path, mode: int) -> bool:
     """/dev/null, a terminal, and this process's own standard output or error (e.g. -o
     /dev/stdout into a pipe) may be written in place; any other FIFO or device may not."""

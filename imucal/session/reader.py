@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from imucal.errors import ImucalError, ImucalWarning
+from imucal.session import integrity
 from imucal.session import records as mr
 from imucal.session import schema as ss
 from imucal.session.model import Pose, SensorConfig, Session, Truth
@@ -191,13 +192,30 @@ class _Reader:
     worker threads, check each one's CRC, and copy the records of every undamaged chunk, in file
     order, into the output. A damaged chunk is skipped and named; never read as data."""
 
-    def __init__(self, buf: mr.PreadFile, path: Path, check_blocks: bool = False):
+    def __init__(self, buf: mr.PreadFile, path: Path, check_blocks: bool = False,
+                 restore_metadata: bool = False):
         self.buf = buf
         self.path = path
         self.check_blocks = check_blocks
         """Also check every LZ4 block's own checksum (the fast path decodes the blocks without
         it, the chunk's CRC being the check; other LZ4 readers refuse a chunk whose block
-        checksum fails): ``info`` and ``repair``, which say whether a file is sound."""
+        checksum fails) and the data section's CRC: ``info`` and ``repair``, which say
+        whether a file is sound."""
+        self.restore_metadata = restore_metadata
+        """Restore a metadata record that fails its checksum when exactly one content checks
+        out (:func:`integrity.restore`): ``repair``."""
+        self.bad_metadata: dict[str, tuple[int, dict[str, str]]] = {}
+        """Name (as read) → (offset, values as read) of each metadata record that fails its own checksum and
+        was not restored: left out of :attr:`metadata`."""
+        self.restored: list[str] = []
+        """What was restored in each damaged metadata record (:attr:`restore_metadata`)."""
+        self.data_end: tuple[int, int] | None = None
+        """(offset, data_section_crc) of the data-end record, when the walk reached it."""
+        self.data_crc_note = ""
+        """Why the data section fails its CRC ("" when it checks out, or was not checked)."""
+        self.first_chunk: int | None = None
+        """Offset of the first chunk (what lies before it is the header, schemas, channels and
+        metadata)."""
         self.schemas: dict[int, mr.SchemaRecord] = {}
         self.channels: dict[int, mr.ChannelRecord] = {}
         self.metadata: dict[str, dict[str, str]] = {}
@@ -358,6 +376,7 @@ class _Reader:
                 pos = nxt
                 continue
             if op == mr.OP_DATA_END:
+                self.data_end = (pos, mr._U32.unpack_from(buf.read(pos + _HEAD, 4))[0])
                 if not self.footer_ok:
                     self.summary_note = ("the file ends after its data: the summary and footer "
                                          "are missing (cut short while closing)")
@@ -417,6 +436,26 @@ class _Reader:
         return start, chunks
 
     # ------------------------------------------------------------------ 3: records
+    def on_metadata(self, body: int, length: int) -> None:
+        """A metadata record: kept when its own checksum checks out or it has none (a file
+        written before the checksums, or by another tool); one that fails is left out and
+        noted in :attr:`bad_metadata` — or, with :attr:`restore_metadata`, restored when exactly
+        one content checks out."""
+        raw = self.buf.read(body, length)
+        name, values = mr.parse_metadata(raw)
+        plain, ok = integrity.unseal(name, values)
+        if ok is False and self.restore_metadata:
+            fixed = integrity.restore(bytes(raw))
+            if fixed is not None:
+                name, plain, what = fixed
+                self.restored.append(f"its {name} metadata record failed its checksum and was "
+                                     f"restored from it ({what})")
+                ok = True
+        if ok is False:
+            self.bad_metadata[name] = (body - _HEAD, plain)
+            return
+        self.metadata[name] = plain
+
     def on_schema(self, body) -> None:
         s = mr.parse_schema(body)
         self.schemas[s.id] = s
@@ -672,7 +711,26 @@ class _Reader:
             items = [it for it in items if it[0] not in (mr.OP_SCHEMA, mr.OP_CHANNEL)]
             for body in self.summary_channels:
                 self.on_channel(body)
+        self.first_chunk = next((body - _HEAD for op, body, _ in items
+                                 if op in (mr.OP_CHUNK, _OP_HEADLESS_CHUNK)), None)
         self.process(items)
+        if self.check_blocks:
+            self.check_data_section()
+
+    def check_data_section(self) -> None:
+        """Check the data-end record's ``data_section_crc`` (0: not written, as in files written
+        before it and by most other tools) against the bytes before it, when nothing else is
+        found damaged (then it cannot check out anyway): it covers what no other check does — the
+        header, schema and channel records, chunk headers and message indexes."""
+        if self.data_end is None or not self.data_end[1] or self.damaged or self.bad_metadata \
+                or self.restored or self.cut_at is not None:
+            return
+        at, want = self.data_end
+        if integrity.data_section_crc(self.buf, at) != want:
+            self.data_crc_note = (
+                "the data section fails its CRC (data_section_crc) though every chunk and "
+                "metadata record checks out: a record no other check covers is damaged (a "
+                "message index, a chunk's header, a schema or channel record)")
 
     def uncompressed_size(self, body: int) -> int:
         return int(mr._U64.unpack_from(self.buf.read(body + 16, 8), 0)[0])
@@ -826,8 +884,7 @@ class _Reader:
         for op, body, length in rest:
             if op == mr.OP_METADATA:
                 try:
-                    name, values = mr.parse_metadata(self.buf.read(body, length))
-                    self.metadata[name] = values
+                    self.on_metadata(body, length)
                 except (struct.error, ValueError, UnicodeDecodeError):
                     self.damaged.append((body - _HEAD, length + _HEAD, "malformed metadata"))
         for cid, runs in kept.items():
@@ -909,8 +966,7 @@ class _Reader:
                         elif op == mr.OP_CHANNEL:
                             self.on_channel(buf.read(body, length))
                         elif op == mr.OP_METADATA:
-                            name, values = mr.parse_metadata(buf.read(body, length))
-                            self.metadata[name] = values
+                            self.on_metadata(body, length)
                     except _Corrupt as c:
                         self.note_damage(pos, length + _HEAD, str(c))
                     except (struct.error, ValueError, UnicodeDecodeError, KeyError,
@@ -931,7 +987,8 @@ class _Reader:
     @property
     def truncated(self) -> bool:
         return bool(self.cut_at is not None or self.damaged or self.unclosed
-                    or self.summary_note)
+                    or self.summary_note or self.restored or self.data_crc_note
+                    or self.bad_metadata)
 
     @property
     def recovered(self) -> int:
@@ -965,6 +1022,11 @@ class _Reader:
             parts.append("the file has no summary or footer (the recording was not closed)")
         if self.summary_note and not (self.unclosed or self.cut_at is not None):
             parts.append(self.summary_note)
+        for name in self.bad_metadata:
+            parts.append(f"its {name} metadata record fails its checksum (left out)")
+        parts += self.restored
+        if self.data_crc_note:
+            parts.append(self.data_crc_note)
         return "; ".join(parts)
 
 
@@ -1167,7 +1229,7 @@ def _blocks_check_out(frame) -> str:
 
 
 def read_session(path: str | Path, *, warn: bool = True, verify: bool = True,
-                 check_blocks: bool = False) -> Session:
+                 check_blocks: bool = False, restore_metadata: bool = False) -> Session:
     """Load a session file. Raises ImucalError for files that are not imucal sessions.
 
     Every chunk's CRC is checked; a damaged chunk (or record) is skipped, never returned as
@@ -1176,12 +1238,16 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = True,
     (``ImucalWarning``) is issued when ``warn``. ``verify`` is kept for callers of the old
     signature: checking is always on. ``check_blocks`` also checks each LZ4 block's own
     checksum, which the chunk's CRC makes redundant for imucal's reading but other readers
-    need (``info`` and ``repair``; about a quarter of the load's time more)."""
+    need, and the data section's CRC (``info`` and ``repair``; about a quarter of the load's
+    time more). Every metadata record's own checksum is checked on every read: a damaged
+    configuration is refused (:func:`_config`), another damaged record left out with a warning;
+    ``restore_metadata`` (``repair``) restores one whose checksum says what it was
+    (:func:`integrity.restore`)."""
     del verify
     path = Path(path)
     src, bad_magic = _open_file(path)
     try:
-        reader = _Reader(src, path, check_blocks)
+        reader = _Reader(src, path, check_blocks, restore_metadata)
         if bad_magic:  # damage at the very start; the file ends as an MCAP file does
             reader.damaged.append((0, len(mr.MAGIC), "damaged magic bytes (the file's "
                                    "first 8 bytes are not MCAP's)"))
@@ -1234,6 +1300,31 @@ def _config(r: _Reader, path: Path) -> SensorConfig:
     counts cannot be converted without them), not a default to fall back to."""
     from imucal import mpu6050
 
+    if ss.CONFIG_METADATA in r.bad_metadata or (
+            ss.CONFIG_METADATA not in r.metadata and r.bad_metadata):
+        said = r.bad_metadata.get(ss.CONFIG_METADATA, (0, {}))[1]
+        detail = ""
+        for key, allowed in (("accel_range_g", mpu6050.ACCEL_RANGES),
+                             ("gyro_range_dps", mpu6050.GYRO_RANGES)):
+            if key in said and said[key].strip() not in {str(a) for a in allowed}:
+                detail = (f" (it says {key} = {said[key]!r}, not one of "
+                          f"{', '.join(map(str, allowed))})")
+                break
+        fix = ("no single flipped bit or overwritten setting explains the damage, so it cannot "
+               "be restored: a backup copy of the recording is the fix" if r.restore_metadata
+               else f"`imucal repair {path.name} -o FIXED.mcap` restores it when its checksum "
+               "says what it was (a flipped bit, a range overwritten by another)")
+        raise ImucalError(
+            f"{path}: its configuration record ({ss.CONFIG_METADATA}) fails its checksum"
+            f"{detail}: the metadata is damaged, so the ranges cannot be trusted and the counts "
+            f"are not converted; {fix}")
+    if ss.CONFIG_METADATA not in r.metadata and r.first_chunk is not None and any(
+            at < r.first_chunk for at, _n, _why in r.damaged):
+        raise ImucalError(
+            f"{path}: its configuration record ({ss.CONFIG_METADATA}) is missing and the records "
+            "before the first chunk are damaged, so the ranges are not known and the counts "
+            "are not converted; a backup copy of the recording is the fix (the ranges of the "
+            "chip cannot be told from the counts)")
     values = r.metadata.get(ss.CONFIG_METADATA, {})
     cfg = SensorConfig.from_metadata(values)
     for key, allowed in (("accel_range_g", mpu6050.ACCEL_RANGES),

@@ -9,6 +9,7 @@ from __future__ import annotations
 import builtins
 import os
 import struct
+import zlib as _zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -162,6 +163,14 @@ def _crc32_impl():
 
 crc32 = _crc32_impl()
 """CRC-32 of a bytes-like object (equal to ``zlib.crc32``)."""
+
+
+def crc32_update(data, crc: int) -> int:
+    """The running CRC-32 ``crc`` (of the bytes before) continued over ``data``: equal to
+    ``zlib.crc32(data, crc)``, so a file's CRC is computed as it is written or read."""
+    if crc32 is _zlib.crc32:  # pragma: no cover - fastcrc is a dependency
+        return _zlib.crc32(data, crc)
+    return crc32(data, initial=crc)
 
 
 # ----------------------------------------------------------------------------- compression

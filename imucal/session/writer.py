@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from imucal import __version__
+from imucal.session import integrity
 from imucal.session import records as mr
 from imucal.session import schema as ss
 from imucal.session.model import Pose, SensorConfig
@@ -94,8 +95,11 @@ class SessionWriter:
         self.chunk_samples = int(chunk_samples_for(config.rate_hz, compression)
                                  if chunk_samples is None else chunk_samples)
         self._scales = (config.accel_scale, config.gyro_scale)  # a bad config fails before
-        self._f = _open_locked(self.path, exclusive)                # the file is touched
+        self._f, self._regular = _open_locked(self.path, exclusive)  # the file is touched
         self._pos = 0
+        self._data_crc: int | None = 0
+        """Running CRC-32 of the data section (every byte before the data-end record, the MCAP
+        ``data_section_crc``), None once it is written."""
         self._crc: int | None = None
         """Running CRC-32 of the summary section while it is written."""
         self._chunk_indexes: list[bytes] = []
@@ -221,7 +225,7 @@ class SessionWriter:
             self._pending_poses.clear()
             self._pose_times.clear()
         self._f.flush()
-        if sync:
+        if sync and self._regular:  # a pipe has nothing to sync (and refuses fsync)
             os.fsync(self._f.fileno())
 
     def close(self) -> None:
@@ -229,7 +233,8 @@ class SessionWriter:
         if self._closed:
             return
         self.flush()
-        self._write(mr.data_end(0))
+        data_crc, self._data_crc = self._data_crc or 0, None
+        self._write(mr.data_end(data_crc))  # the CRC of everything before it (the MCAP spec)
         summary_start = self._pos
         self._crc = 0
         groups: list[tuple[int, list[bytes]]] = [
@@ -274,11 +279,14 @@ class SessionWriter:
     def _write(self, data: bytes) -> None:
         self._f.write(data)
         self._pos += len(data)
+        if self._data_crc is not None:
+            self._data_crc = mr.crc32_update(data, self._data_crc)
         if self._crc is not None:
             self._crc = zlib.crc32(data, self._crc)
 
     def _write_metadata(self, name: str, values: dict[str, str]) -> None:
-        rec = mr.metadata(name, values)
+        """A metadata record, sealed with its own checksum (:func:`integrity.seal`)."""
+        rec = mr.metadata(name, integrity.seal(name, values))
         self._metadata_index.append(mr.metadata_index(self._pos, len(rec), name))
         self._write(rec)
 
@@ -357,12 +365,31 @@ class SessionWriter:
 
 
 def _open_locked(path: Path, exclusive: bool):
-    """Open ``path`` for writing under an exclusive ``flock``, truncating it only once the lock
-    is held (so a second writer cannot destroy what the first one is writing)."""
+    """(the file, whether it is a regular file): ``path`` opened for writing under an exclusive
+    ``flock``, truncated only once the lock is held (so a second writer cannot destroy what the
+    first one is writing). A pipe (``-o /dev/stdout | …``) or /dev/null is written as a stream:
+    the writer never seeks; a terminal is refused (a session is binary)."""
     import fcntl
+    import stat
 
     from imucal.errors import ImucalError
 
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        mode = None
+    if mode is not None and not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+        try:
+            fd = os.open(path, os.O_WRONLY)
+        except OSError as exc:
+            raise ImucalError(f"{path}: cannot be written ({exc.strerror}); give a file name "
+                              "for the session") from None
+        if os.isatty(fd):
+            os.close(fd)
+            raise ImucalError(f"{path} is a terminal: a session is binary MCAP; redirect it to "
+                              "a file (`> session.mcap`) or a pipe (`| mcap info -`), or give a "
+                              "file name (nothing was written)")
+        return os.fdopen(fd, "wb"), False
     flags = os.O_WRONLY | os.O_CREAT | (os.O_EXCL if exclusive else 0)
     try:
         fd = os.open(path, flags, 0o644)
@@ -376,7 +403,7 @@ def _open_locked(path: Path, exclusive: bool):
         raise ImucalError(f"{path} is being written by another imucal process; wait for it "
                           "or choose another name") from None
     os.ftruncate(fd, 0)
-    return os.fdopen(fd, "wb")
+    return os.fdopen(fd, "wb"), True
 
 
 def write_session(path: str | Path, session, compression: str = DEFAULT_COMPRESSION,
