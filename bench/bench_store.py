@@ -5,6 +5,7 @@ Builds a session (simulated static MPU-6050 at 1 kHz, so the data compress like 
 time and peak memory of:
   imucal        read_session (every chunk CRC-checked, records copied once into the output)
   imucal-nocrc  the same with the CRC check switched off (what the check costs)
+  imucal-nometa the same with the metadata records' own checksums unchecked (what they cost)
   floor         only reading, decompressing and copying each chunk's fields once, on 2 threads
                 (no CRC, no record checks): what is left of imucal's time beyond that floor
   npload        np.load of the same four arrays from .npy files (one copy from the page cache)
@@ -14,7 +15,11 @@ and, for each chunk compression (none, lz4, zstd levels), the writer's throughpu
 size against the raw arrays and Parquet, its bytes per sample (chunks, message indexes, the rest)
 and the load time. It ends with every target as a pair and its ratio, and the load average.
 
-Targets: CRC-checked load within 10 % of the unchecked one (issue 18); load ≤ 2.5× np.load,
+It also prints what the data-section CRC (the data-end record's data_section_crc, which info and
+repair check, docs/session-format.md "Checksums") would add to a load, measured apart.
+
+Targets: CRC-checked load within 10 % of the unchecked one (issue 18), and the metadata
+checksums within it too (finding T15); load ≤ 2.5× np.load,
 file ≤ 0.7× the raw arrays, writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap.
 
 Measured, 10 M samples, on the 2-core machine shared with other jobs (load average 9–14, so the
@@ -122,6 +127,16 @@ def run(p, pq):
 from imucal.session import reader
 from imucal.session.reader import read_session
 reader._CHECK_CRC = False
+def run(p, pq):
+    s = read_session(p)
+    return s.samples
+""",
+    "imucal-nometa": """
+from imucal.session import integrity
+from imucal.session.reader import read_session
+def _unchecked(name, values):
+    return {k: v for k, v in values.items() if k != integrity.METADATA_CRC_KEY}, True
+integrity.unseal = _unchecked
 def run(p, pq):
     s = read_session(p)
     return s.samples
@@ -256,6 +271,29 @@ def crc_seconds(path: Path) -> float:
     return best
 
 
+def data_crc_seconds(path: Path) -> float:
+    """CPU seconds (this thread, best of 3) of the data-section CRC as ``imucal info`` computes
+    it (integrity.data_section_crc: the bytes before the data-end record, read in 8 MB blocks
+    from the page cache, and their CRC-32)."""
+    from imucal.session import integrity
+    from imucal.session import records as mr
+    from imucal.session.reader import _Reader
+
+    src = mr.PreadFile(path)
+    r = _Reader(src, path)
+    r.read_summary()
+    r.walk(src.size, 1)
+    at, want = r.data_end or (0, 0)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.thread_time()
+        got = integrity.data_section_crc(src, at)
+        best = min(best, time.thread_time() - t0)
+    src.close()
+    assert want and got == want, (got, want)
+    return best
+
+
 def verdict(value: float, target: float, below: bool = True) -> str:
     ok = value <= target if below else value >= target
     return f"(target {'≤' if below else '≥'} {target:g}: {'met' if ok else 'NOT met'})"
@@ -289,7 +327,7 @@ def main() -> None:
     print(f"session: {n:,} samples (simulated, static, 1 kHz); raw arrays (raw, counter, "
           f"device_time_us, log_time_ns) {raw_b / 1e6:.0f} MB = {raw_b / n:.0f} B/sample")
     # loads, interleaved so that machine load hits all alike
-    kinds = ["imucal", "imucal-nocrc", "floor", "npload", "parquet"]
+    kinds = ["imucal", "imucal-nocrc", "imucal-nometa", "floor", "npload", "parquet"]
     res: dict[str, list] = {k: [] for k in kinds}
     for _ in range(a.rounds):
         for k in kinds:
@@ -347,6 +385,14 @@ def main() -> None:
     crc_s = crc_seconds(path)
     print(f"         the CRC-32 of every chunk's records alone takes {crc_s * 1e3:.1f} ms of CPU in this "
           f"process = {crc_s / best['imucal']:.1%} of the checked load (steadier than the ratio)")
+    r_meta = best["imucal"] / best["imucal-nometa"]
+    print(f"         metadata checksums: checked {best['imucal']:.3f} s vs unchecked "
+          f"{best['imucal-nometa']:.3f} s: {r_meta:.3f}× {verdict(r_meta, 1.10)}; CPU "
+          f"{cpu['imucal']:.3f} s vs {cpu['imucal-nometa']:.3f} s")
+    data_s = data_crc_seconds(path)
+    print(f"         data-section CRC (info and repair, not a load): {data_s * 1e3:.1f} ms of CPU "
+          f"for {path.stat().st_size / 1e6:.0f} MB = {data_s / cpu['imucal']:.1%} of the load's "
+          f"CPU, {data_s / best['imucal']:.1%} of its best wall time")
     print(f"  file   {DEFAULT_COMPRESSION} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "
           f"{size / raw_b:.3f}× {verdict(size / raw_b, 0.7)}; vs Parquet (zstd) "
           f"{pq_size / 1e6:.1f} MB: {size / pq_size:.2f}× (Parquet/raw {pq_size / raw_b:.2f}×)")

@@ -1,3 +1,4 @@
+import contextlib
 import os
 import subprocess
 import sys
@@ -206,3 +207,49 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle between unit quaternions, degrees."""
     d = np.abs(np.sum(a * b, axis=-1)).clip(0, 1)
     return np.degrees(2 * np.arccos(d))
+
+
+@contextlib.contextmanager
+def writer_before_checksums():
+    """imucal's session writer as it was before the metadata checksums and the data-section CRC
+    (finding T15): no ``metadata_crc32`` key, no ``metadata-crc32`` in the header, a data-end
+    CRC of 0. Its sessions are what older imucal wrote: through it the sample logs' README
+    commands give, byte for byte, the sample logs shipped before (checked when they were
+    regenerated), so the reader's handling of such sessions stays tested."""
+    from imucal.session import integrity
+    from imucal.session import records as mr
+
+    saved = integrity.seal, mr.header, mr.data_end
+    header, data_end = mr.header, mr.data_end
+    integrity.seal = lambda name, values: dict(values)
+    mr.header = lambda profile, library: header(profile, library.split(";")[0])
+    mr.data_end = lambda crc=0: data_end(0)
+    try:
+        yield
+    finally:
+        integrity.seal, mr.header, mr.data_end = saved
+
+
+@pytest.fixture(scope="session")
+def old_sample_log(tmp_path_factory):
+    """``old_sample_log("flight.mcap")``: that sample log as imucal wrote it before the
+    checksums (:func:`writer_before_checksums`), made once per test run by the README's command."""
+    import shlex
+
+    folder = tmp_path_factory.mktemp("old_sample_logs")
+    commands = {}
+    for line in (ROOT / "sample_logs" / "README.md").read_text().splitlines():
+        if line.startswith("imucal simulate"):
+            args = shlex.split(line)[1:]
+            commands[Path(args[args.index("-o") + 1]).name] = args
+
+    def make(name: str) -> Path:
+        path = folder / name
+        if not path.exists():
+            args = list(commands[name])
+            args[args.index("-o") + 1] = str(path)
+            with writer_before_checksums():
+                run_here(*args)
+        return path
+
+    return make

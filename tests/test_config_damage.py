@@ -1,5 +1,7 @@
-"""A damaged configuration record that still names one of the chip's ranges: the metadata
-record sits outside the CRC-checked chunks, so only the counts can tell (io/load.config_doubt)."""
+"""A damaged configuration record that still names one of the chip's ranges, in a session
+written before the metadata checksums (finding T15; newer ones refuse it: test_integrity): the
+metadata record sits outside the CRC-checked chunks, so only the counts can tell
+(io/load.config_doubt)."""
 
 from __future__ import annotations
 
@@ -17,8 +19,8 @@ from imucal.sim.simulator import SimSettings, simulate
 SAMPLES = ROOT / "sample_logs"
 
 
-def _with_range(tmp_path, name: str, new: bytes):
-    data = bytearray((SAMPLES / name).read_bytes())
+def _with_range(tmp_path, old_sample_log, name: str, new: bytes):
+    data = bytearray(old_sample_log(name).read_bytes())
     key = b"accel_range_g\x01\x00\x00\x00"  # the string map's key, then the value's length 1
     at = data.index(key) + len(key)
     data[at : at + 1] = new
@@ -27,8 +29,8 @@ def _with_range(tmp_path, name: str, new: bytes):
     return path
 
 
-def test_a_wrong_accel_range_in_the_configuration_is_warned(tmp_path):
-    bad = _with_range(tmp_path, "flight.mcap", b"2")  # written at ±8 g
+def test_a_wrong_accel_range_in_the_configuration_is_warned(tmp_path, old_sample_log):
+    bad = _with_range(tmp_path, old_sample_log, "flight.mcap", b"2")  # written at ±8 g
     proc = run_here("export", bad, "-o", tmp_path / "x.csv")
     assert "accel_range_g" in proc.stderr and "±2 g" in proc.stderr, proc.stderr
     assert "at ±8 g it would read" in proc.stderr
@@ -65,8 +67,8 @@ def test_no_doubt_about_imported_flight_logs(tmp_path, log):
     assert config_doubt(session) is None and dead_sensor_doubt(session) is None
 
 
-def _with_dlpf(tmp_path, new: bytes):
-    data = bytearray((SAMPLES / "static.mcap").read_bytes())
+def _with_dlpf(tmp_path, old_sample_log, new: bytes):
+    data = bytearray(old_sample_log("static.mcap").read_bytes())
     key = b"dlpf_cfg\x01\x00\x00\x00"  # the string map's key, then the value's length 1
     at = data.index(key) + len(key)
     data[at : at + 1] = new
@@ -75,10 +77,10 @@ def _with_dlpf(tmp_path, new: bytes):
     return path
 
 
-def test_a_damaged_dlpf_setting_is_warned_and_taken_as_unknown(tmp_path):
+def test_a_damaged_dlpf_setting_is_warned_and_taken_as_unknown(tmp_path, old_sample_log):
     """Tester's F11: dlpf_cfg = 9 was shown, reported and written to the Kalibr file unwarned."""
     assert read_session(SAMPLES / "static.mcap").config.dlpf_cfg == 3
-    bad = _with_dlpf(tmp_path, b"9")
+    bad = _with_dlpf(tmp_path, old_sample_log, b"9")
     with pytest.warns(ImucalWarning, match="dlpf_cfg = '9'"):
         assert read_session(bad).config.dlpf_cfg == -1
     info = run_here("info", bad)
@@ -88,5 +90,5 @@ def test_a_damaged_dlpf_setting_is_warned_and_taken_as_unknown(tmp_path):
     out = json.loads(drift.stdout)
     assert out["dlpf_cfg"] is None and any("dlpf_cfg = '9'" in w for w in out["warnings"])
     assert "DLPF_CFG" not in kalibr.read_text()
-    ok = _with_dlpf(tmp_path, b"6")  # every setting of the chip reads without a word
+    ok = _with_dlpf(tmp_path, old_sample_log, b"6")  # every setting of the chip reads without a word
     assert "dlpf_cfg" not in run_here("info", ok).stderr

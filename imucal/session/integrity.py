@@ -25,6 +25,12 @@ every ``imucal.truth`` value is) of the record's body as MCAP encodes it — the
 string map of the other keys in their order — without this key. Written last in the map."""
 
 
+SEALED_WRITER = "metadata-crc32"
+"""Said in the header record's library string by a writer that seals every metadata record
+("imucal 0.1.0; metadata-crc32"): a record of its without a checksum is damaged (its key
+overwritten), not old. The reader also takes a file with any sealed record for such a file."""
+
+
 def metadata_crc(name: str, values: dict[str, str]) -> int:
     """CRC-32 of a metadata record's content (``values`` without :data:`METADATA_CRC_KEY`)."""
     return mr.crc32(mr.pstr(name) + mr.string_map(values))

@@ -213,6 +213,17 @@ class _Reader:
         """(offset, data_section_crc) of the data-end record, when the walk reached it."""
         self.data_crc_note = ""
         """Why the data section fails its CRC ("" when it checks out, or was not checked)."""
+        self.by_imucal = False
+        """The header names imucal as the writer (which always writes ``imucal.config``)."""
+        self.sealed_writer = False
+        """The header says the writer seals every metadata record (:func:`integrity.seal`)."""
+        self.unsealed: dict[str, tuple[int, dict[str, str]]] = {}
+        """Metadata records without a checksum (name → offset, values): damaged ones when the
+        file's writer seals its records (:meth:`judge_unsealed`)."""
+        self.sealed_seen = False
+        self.indexed_metadata: list[tuple[int, int, str]] = []
+        """(offset, length, name) of each metadata record a verified summary's metadata index
+        lists."""
         self.first_chunk: int | None = None
         """Offset of the first chunk (what lies before it is the header, schemas, channels and
         metadata)."""
@@ -320,6 +331,8 @@ class _Reader:
         # in such a file is damage; after damage, only chunks are believed (a jump into the
         # middle of a damaged chunk must not yield its records as top-level messages).
         strict = library.startswith("imucal")
+        self.by_imucal = strict
+        self.sealed_writer = integrity.SEALED_WRITER in library
         if strict and allowed is _DATA_OPS:
             allowed = _DATA_OPS - {mr.OP_MESSAGE}  # imucal writes every message in a chunk
         pos = after_header
@@ -343,6 +356,12 @@ class _Reader:
                 self.retyped.add(pos)
                 op = mr.OP_CHUNK
                 allowed = _AFTER_CHUNKS if strict else allowed
+                items.append((op, pos + _HEAD, length))
+                pos += _HEAD + length
+                continue
+            if strict and op not in (mr.OP_METADATA, mr.OP_CHUNK) and allowed is not _AFTER_CHUNKS \
+                    and pos + _HEAD + length <= limit and self.sealed_metadata(pos, op, length):
+                op = mr.OP_METADATA  # its type byte was damaged; its own checksum checks out
                 items.append((op, pos + _HEAD, length))
                 pos += _HEAD + length
                 continue
@@ -384,6 +403,23 @@ class _Reader:
             items.append((op, pos + _HEAD, length))
             pos += _HEAD + length
 
+    def sealed_metadata(self, pos: int, op: int, length: int) -> bool:
+        """Whether the record at ``pos`` (of type ``op``, not metadata's) is a metadata record
+        whose type byte is damaged: its body parses as one and its own checksum checks out
+        (0x0c flipped to 0x04 reads as a channel record). Noted as restored."""
+        if length > _MAX_METADATA_BYTES:
+            return False
+        try:
+            name, values = mr.parse_metadata(self.buf.read(pos + _HEAD, length))
+        except (struct.error, ValueError, UnicodeDecodeError):
+            return False
+        if integrity.METADATA_CRC_KEY not in values or not integrity.unseal(name, values)[1]:
+            return False
+        self.restored.append(f"its {name} metadata record's type byte is damaged (0x{op:02x}, "
+                             f"not 0x{mr.OP_METADATA:02x}): read as the metadata record its "
+                             "checksum says it is")
+        return True
+
     # ------------------------------------------------------------------ 2: the summary
     def read_summary(self) -> tuple[int, list[tuple[int, int]]]:
         """(summary start or 0, chunk (offset, length) pairs the summary indexes). Statistics
@@ -420,6 +456,11 @@ class _Reader:
                     if verified or all(v <= size for v in counts.values()):
                         self.capacity = counts
                         self.counts_verified = verified
+                elif verified and op == mr.OP_METADATA_INDEX:
+                    c = mr.Cursor(self.buf.read(body, length))
+                    at, ln = c.u64(), c.u64()
+                    if len(mr.MAGIC) < at and at + ln <= start:
+                        self.indexed_metadata.append((at, ln, c.str()))
                 elif op == mr.OP_CHUNK_INDEX:
                     rec = self.buf.read(body, length)
                     off, ln = mr.parse_chunk_index(rec)
@@ -454,7 +495,22 @@ class _Reader:
         if ok is False:
             self.bad_metadata[name] = (body - _HEAD, plain)
             return
+        if ok is None:
+            self.unsealed[name] = (body - _HEAD, plain)
+        else:
+            self.sealed_seen = True
         self.metadata[name] = plain
+
+    def judge_unsealed(self) -> None:
+        """In a file whose writer seals every metadata record (its header says so, or another
+        record carries a checksum), a record without one lost its checksum's key to damage: it
+        is left out as one that fails its checksum."""
+        if not (self.sealed_writer or self.sealed_seen):
+            return
+        for name, (at, values) in self.unsealed.items():
+            if self.metadata.get(name) is values:
+                del self.metadata[name]
+                self.bad_metadata[name] = (at, values)
 
     def on_schema(self, body) -> None:
         s = mr.parse_schema(body)
@@ -704,6 +760,12 @@ class _Reader:
                     self.damaged = [d for d in self.damaged if not d[0] <= off < d[0] + d[1]]
                 elif self.indexed_sizes.get(off, ("",))[0] == "lz4":
                     items.append((_OP_HEADLESS_CHUNK, off + _HEAD, ln - _HEAD))
+        walked = {body - _HEAD for op, body, _ in items if op == mr.OP_METADATA}
+        for at, ln, _name in self.indexed_metadata:  # metadata the walk skipped (a damaged
+            if at not in walked and ln > _HEAD:      # header before it): where the index says
+                op = self.buf.read(at, 1)[0]
+                if op == mr.OP_METADATA or self.sealed_metadata(at, op, ln - _HEAD):
+                    items.append((mr.OP_METADATA, at + _HEAD, ln - _HEAD))
         items.sort(key=lambda it: it[1])
         self.chunk_sizes = [self.uncompressed_size(body) for op, body, _ in items
                             if op == mr.OP_CHUNK]
@@ -714,6 +776,7 @@ class _Reader:
         self.first_chunk = next((body - _HEAD for op, body, _ in items
                                  if op in (mr.OP_CHUNK, _OP_HEADLESS_CHUNK)), None)
         self.process(items)
+        self.judge_unsealed()
         if self.check_blocks:
             self.check_data_section()
 
@@ -985,10 +1048,16 @@ class _Reader:
 
     # ------------------------------------------------------------------ the verdict
     @property
+    def missing_metadata(self) -> list[str]:
+        """Metadata records a verified summary lists that were not read (nor found damaged)."""
+        return [n for n in dict.fromkeys(n for _, _, n in self.indexed_metadata)
+                if n not in self.metadata and n not in self.bad_metadata]
+
+    @property
     def truncated(self) -> bool:
         return bool(self.cut_at is not None or self.damaged or self.unclosed
                     or self.summary_note or self.restored or self.data_crc_note
-                    or self.bad_metadata)
+                    or self.bad_metadata or self.missing_metadata)
 
     @property
     def recovered(self) -> int:
@@ -1024,6 +1093,9 @@ class _Reader:
             parts.append(self.summary_note)
         for name in self.bad_metadata:
             parts.append(f"its {name} metadata record fails its checksum (left out)")
+        for name in self.missing_metadata:
+            parts.append(f"its {name} metadata record, which the summary lists, is damaged "
+                         "(not read)")
         parts += self.restored
         if self.data_crc_note:
             parts.append(self.data_crc_note)
@@ -1035,6 +1107,8 @@ _CHUNK_NAME = mr.RECORD_HEADER_SIZE + 8 + 8 + 8 + 4 + 4
 time, uncompressed size, CRC and the name's length."""
 _CHUNK_LEN = struct.Struct("<Q16xQ4xI")
 """From a chunk record's byte 1: record length, uncompressed size, compression name length."""
+_MAX_METADATA_BYTES = 1 << 20
+"""Larger than any metadata record imucal writes: a longer record is not tried as one."""
 _CHECK_CRC = True
 """Always on; bench/bench_store.py turns it off to measure what the check costs."""
 _WORKERS = 3
@@ -1318,13 +1392,15 @@ def _config(r: _Reader, path: Path) -> SensorConfig:
             f"{path}: its configuration record ({ss.CONFIG_METADATA}) fails its checksum"
             f"{detail}: the metadata is damaged, so the ranges cannot be trusted and the counts "
             f"are not converted; {fix}")
-    if ss.CONFIG_METADATA not in r.metadata and r.first_chunk is not None and any(
-            at < r.first_chunk for at, _n, _why in r.damaged):
+    damaged_head = r.first_chunk is not None and any(at < r.first_chunk
+                                                     for at, _n, _why in r.damaged)
+    if ss.CONFIG_METADATA not in r.metadata and (r.by_imucal or damaged_head):
+        why = ("the records before the first chunk are damaged" if damaged_head else
+               "imucal writes it at the start of every session, so it is damaged")
         raise ImucalError(
-            f"{path}: its configuration record ({ss.CONFIG_METADATA}) is missing and the records "
-            "before the first chunk are damaged, so the ranges are not known and the counts "
-            "are not converted; a backup copy of the recording is the fix (the ranges of the "
-            "chip cannot be told from the counts)")
+            f"{path}: its configuration record ({ss.CONFIG_METADATA}) is missing ({why}), so "
+            "the ranges are not known and the counts are not converted; a backup copy of the "
+            "recording is the fix (the chip's ranges cannot be told from the counts)")
     values = r.metadata.get(ss.CONFIG_METADATA, {})
     cfg = SensorConfig.from_metadata(values)
     for key, allowed in (("accel_range_g", mpu6050.ACCEL_RANGES),

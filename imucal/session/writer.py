@@ -131,7 +131,8 @@ class SessionWriter:
             self._channels.append(mr.channel(ROS_IMU_CHANNEL, 4, ss.ROS_IMU_TOPIC, "cdr"))
         self._ros_imu = ros_imu
 
-        self._write(mr.MAGIC + mr.header(ss.PROFILE, f"imucal {__version__}"))
+        self._write(mr.MAGIC + mr.header(ss.PROFILE,
+                                         f"imucal {__version__}; {integrity.SEALED_WRITER}"))
         for rec in self._schemas + self._channels:
             self._write(rec)
         self._write_metadata(ss.CONFIG_METADATA, config.to_metadata())
