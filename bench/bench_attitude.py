@@ -13,7 +13,8 @@ simulated-flight sweep); nothing is tuned per trial.
 
 Bias error: the largest |estimate − truth| of any axis after the first 10 s (the simulator's
 truth: its drawn bias and temperature coefficient at the sensor's temperature, less the
-calibration applied; BROAD: the mean of gyro − optical rate over the trial). "Right or
+calibration applied; BROAD: the mean gyro over the trial's rests, where the optical rate is ≈ 0,
+interpolated in time between them — :func:`broad_rest_truth`, which the output also explains). "Right or
 abstains": at every such sample and axis |error| < max(5 mrad/s, 2σ) — within the target, or
 the filter's own 1σ says it does not know to within it (a warming sensor's vertical axis in
 level flight, which nothing in 6 axes observes). Yaw drift: the largest heading error against
@@ -22,9 +23,11 @@ quaternion filter's yaw is also shown run with the simulator's true bias: the fl
 estimate is judged against (the rest of the yaw error: the attitude's own, the gyro's random
 walk and the Earth's rate, which the truth leaves out). Coverage: the share of samples × axes
 after 10 s, and the axes of the final estimate (``fuse --json``'s ``gyro_bias.final`` and
-``final_sigma``), whose |error| ≤ 2σ. BROAD's truth (the median of gyro − optical rate over the
-trial) is itself uncertain by 0.1–1.5 mrad/s (its gyro counts 1.065 mrad/s steps; the median,
-the trimmed mean and the still start's mean differ by that), more than the σ after a rest.
+``final_sigma``), whose |error| ≤ 2σ. BROAD's truth was the median of gyro − optical rate over
+the trial, itself uncertain by 0.1–1.5 mrad/s (the differentiated optical rate's noise, the
+gyro's 1.065 mrad/s count steps), more than the σ after a rest; it is now the rests' mean gyro
+(the first and the last rest of a trial differ by ≤ 0.44 mrad/s, printed per trial). VQF's own
+σ (``biasSigma``) is scored the same way.
 The same two figures for the smoother: its floor is :func:`smooth` itself with the true bias as
 its offline bias trajectory (the zero-phase integration that gives its heading, and its blend),
 its coverage from its bias σ over time (``fuse --json``'s ``gyro_bias`` for the smoother). The
@@ -269,6 +272,8 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
             row["yaw_sigma"] = _yaw_sigma_deg(r, d.t)
         if m == "smoother":
             row["coverage_s"] = _coverage(r, d.t, truth_bias)
+        if m in ("vqf", "vqf-offline"):  # VQF's own biasSigma (fuse --json's sigma)
+            row[f"coverage {m}"] = _coverage(r, d.t, truth_bias)
     row["oracle"] = _oracle_yaw_deg(d, q_true, truth_bias) if oracle else None
     row["oracle_s"] = _oracle_smoother_yaw_deg(d, q_true, truth_bias) if oracle else None
     return row
@@ -343,26 +348,77 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
     covs = [row["coverage_s"] for _, row in rows]
     print(f"  coverage: {100 * np.mean([c[0] for c in covs]):.1f} % of samples, final estimate "
           f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
+    for m in ("vqf", "vqf-offline"):
+        covs = [row[f"coverage {m}"] for _, row in rows]
+        print(f"{m}: its own bias σ (biasSigma, the worst direction's, fuse --json's sigma) "
+              f"against its error: {100 * np.mean([c[0] for c in covs]):.1f} % of samples × "
+              f"axes after 10 s within 2σ, final estimate {sum(c[1] for c in covs)}/"
+              f"{3 * len(covs)} axes")
     speeds = {m: np.mean([row[m][3] for _, row in rows]) for m in COMPARED}
     print("  mean speed, M samples/s: " + ", ".join(f"{m} {v / 1e6:.2f}" for m, v in
                                                    speeds.items()))
     return dict(rows)
 
 
-def broad_bias_yaw() -> None:
-    """BROAD with yaw drift and bias error (truth bias: mean gyro − optical rate)."""
-    from imucal.algo import quaternion as quat
+BROAD_REST_RATE_DPS = 0.5
+"""A BROAD sample is at rest for the bias truth when it is not a ``movement`` sample and the
+optical rate, averaged over 0.5 s, is below this (its noise at rest: a median 0.02–0.12 deg/s)."""
 
+
+def broad_rest_truth(d: ImuData, q_true: np.ndarray, mask: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, float]:
+    """BROAD's gyro bias truth (N×3, rad/s): the mean gyro over each rest of ≥ 2 s (not
+    ``movement``, the 0.5 s optical rate below :data:`BROAD_REST_RATE_DPS`: nothing turns, so
+    the gyro reads its bias), interpolated in time between the rests (held before the first
+    and after the last). The rest mask, and the largest difference (rad/s, any axis) between
+    the first and the last rest's means: what the bias moved across the trial, the truth's
+    own uncertainty. The mean, not the median: the gyro's counts are 1.065 mrad/s apart and a
+    rest's median snaps to one of them (the first and last rests' medians differ by exactly 0
+    or one count on every trial), where the mean resolves well below a count (the 10 %
+    trimmed mean is within 0.11 mrad/s of it)."""
+    from scipy.ndimage import uniform_filter1d
+
+    from imucal.algo import quaternion as quat
+    from imucal.algo.attitude.offline_bias import bias_trajectory
+
+    ok = np.all(np.isfinite(q_true), axis=1)
+    q = np.where(ok[:, None], q_true, [1.0, 0, 0, 0])
+    w = np.zeros((d.n, 3))
+    w[:-1] = quat.to_rotvec(quat.multiply(quat.conjugate(q[:-1]), q[1:])) * d.rate_hz
+    good = np.zeros(d.n, bool)
+    good[:-1] = ok[:-1] & ok[1:]
+    w[~good] = 0.0
+    rate = np.linalg.norm(uniform_filter1d(w, max(1, int(0.5 * d.rate_hz)), axis=0), axis=1)
+    rest = ~mask & good & (rate < np.radians(BROAD_REST_RATE_DPS))
+    m = int(2.0 * d.rate_hz)
+    truth = bias_trajectory(d.t, d.gyro, rest, min_samples=m)
+    dd = np.diff(np.concatenate([[0], rest.astype(int), [0]]))
+    runs = [(a, b) for a, b in zip(np.flatnonzero(dd == 1), np.flatnonzero(dd == -1),
+                                   strict=True) if b - a >= m]
+    moved = float(np.abs(d.gyro[slice(*runs[0])].mean(axis=0)
+                         - d.gyro[slice(*runs[-1])].mean(axis=0)).max()) if runs else np.nan
+    return truth, rest, moved
+
+
+def broad_bias_yaw() -> None:
+    """BROAD with yaw drift and bias error (truth bias: :func:`broad_rest_truth`)."""
     rows = []
+    moved = []
     for d, q_true, mask in trials():
-        ok = np.all(np.isfinite(q_true), axis=1)
-        q = np.where(ok[:, None], q_true, [1.0, 0, 0, 0])
-        dq = quat.multiply(quat.conjugate(q[:-1]), q[1:])
-        w = quat.to_rotvec(dq) * d.rate_hz
-        good = ok[:-1] & ok[1:]
-        b = np.median(d.gyro[:-1][good] - w[good], axis=0)
-        rows.append((d.name, _row(d, q_true, np.tile(b, (d.n, 1)), mask)))
-    _print_rows("BROAD: inclination RMSE over movement, yaw drift, bias error", rows)
+        truth, rest, mv = broad_rest_truth(d, q_true, mask)
+        moved.append((d.name, float(rest.sum()) / d.rate_hz, mv))
+        rows.append((d.name, _row(d, q_true, truth, mask)))
+    print("\nBROAD bias truth: the mean gyro over the trial's rests (not `movement`, optical "
+          f"rate over 0.5 s < {BROAD_REST_RATE_DPS:g} deg/s, each rest ≥ 2 s), interpolated in "
+          "time between them — at rest the gyro reads its bias. Not the median of gyro − "
+          "optical rate over the trial (uncertain by 0.1–1.6 mrad/s: the optical rate's "
+          "differentiation noise and the gyro's 1.065 mrad/s count step), nor a rest's median "
+          "(it snaps to a count). How far the bias moved from the first rest to the last, the "
+          "truth's own uncertainty between them:")
+    for name, secs, mv in moved:
+        print(f"  {name[:34]:34s} rest {secs:5.1f} s, first vs last rest {mv * 1e3:5.2f} mrad/s")
+    _print_rows("BROAD: inclination RMSE over movement, yaw drift, bias error against the rests' "
+                "truth", rows)
 
 
 def simulated(seeds: list[int]) -> None:

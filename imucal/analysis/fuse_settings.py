@@ -80,8 +80,9 @@ class GyroFuse:
     kinematics: str = "quaternion"
     """quaternion or euler (the thesis' Euler-angle equations)."""
     initial_bias: bool = True
-    """Subtract the gyro mean of the first still period (pre-flight bias calibration), when the
-    recording starts still."""
+    """Subtract the gyro mean of the first rest within the first 60 s (pre-flight bias
+    calibration; a rest holds one rate: ``imucal.algo.attitude.offline_bias.initial_bias``),
+    when there is one."""
 
     def __post_init__(self) -> None:
         if self.kinematics not in KINEMATICS:

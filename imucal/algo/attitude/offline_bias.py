@@ -233,21 +233,69 @@ def _steady_over(x: np.ndarray, thr: float) -> bool:
     return bool(np.einsum("ij,ij->i", d := x - x.mean(axis=0), d).max(initial=0.0) < thr * thr)
 
 
+ONE_RATE_DPS = 0.03
+"""The most the gyro's mean may move across a rest of a few seconds (deg/s, from one third of
+it to another) beyond what its own noise explains, plus :data:`BIAS_SLOPE_DPS_PER_S` per
+second of it: a bias holds one value over seconds, a turn's rate does not."""
+
+BIAS_SLOPE_DPS_PER_S = 0.002
+"""How fast a still gyro's bias may move, deg/s per second: a warming MPU-6050 moves by up to
+≈ 0.16 deg/s/°C (the datasheet's bound the quaternion filter's prior takes, README) at up to
+≈ 0.005 °C/s (self-heating after power-up, 1.5 °C over a 300 s time constant), 0.0008 deg/s
+per s; the random walk far less. A long still recording of a warming sensor is one rest."""
+
+
+def holds_one_rate(gyro: np.ndarray, m: int, rate_hz: float | None = None,
+                   floor_dps: float = ONE_RATE_DPS) -> bool:
+    """Whether the rate of ``gyro`` (a stretch of at least ``m`` samples, ``m`` those of the
+    shortest rest; ``rate_hz`` None: ``m`` a second) holds one value: the means of its three
+    thirds agree within max(``floor_dps`` + :data:`BIAS_SLOPE_DPS_PER_S` × its length, 5
+    standard errors of their difference) on every axis. The noise is that of the means of
+    blocks of m/20 samples, measured by their successive differences (their median square,
+    which neither a trend through the stretch nor a turn's last steps inflate), so a drone's
+    vibration on the ground widens the tolerance and a slow turn's ramp does not.
+    :func:`rest_mask`'s per-sample test and :func:`steady_part`'s ±2 deg/s about the mean pass
+    a yaw rate ramping by 2.7 deg/s per second over the second (8 deg/s falling to 0 over
+    3 s: its mean, 4.3 deg/s off, was taken for the bias). Measured: none of 2,164 still
+    windows of 1, 2 and 5 s refused (the sample static session, a PX4 log on the ground,
+    BROAD's rests, simulated drones at 3 g before and after arming); a turn's tail of that
+    ramp is let into a 1 s rest for at most 0.1 s (0.013 deg/s of mean)."""
+    block = max(1, m // 20)
+    k = len(gyro) // block
+    if k < 6:
+        return True
+    bm = gyro[:k * block].reshape(k, block, -1).mean(axis=1)
+    # the blocks' noise from their successive differences' median square (a χ²₁ median is
+    # 0.455 of its mean): neither a trend nor the few steep steps of a turn's tail inflate it
+    sigma2 = np.median(np.square(np.diff(bm, axis=0)), axis=0) / (2.0 * 0.4549)
+    edges = [0, k // 3, 2 * k // 3, k]
+    thirds = np.array([bm[edges[i]:edges[i + 1]].mean(axis=0) for i in range(3)])
+    shortest = min(edges[i + 1] - edges[i] for i in range(3))
+    seconds = len(gyro) / (rate_hz if rate_hz else float(m))
+    tol = np.maximum(math.radians(floor_dps + BIAS_SLOPE_DPS_PER_S * seconds),
+                     5.0 * np.sqrt(2.0 * sigma2 / shortest))
+    return bool(np.all(thirds.max(axis=0) - thirds.min(axis=0) <= tol))
+
+
 def steady_part(gyro: np.ndarray, accel: np.ndarray, a: int, b: int, m: int,
-                gyro_dps: float = 2.0, acc: float = 0.5) -> tuple[int, int] | None:
+                gyro_dps: float = 2.0, acc: float = 0.5, rate_hz: float | None = None
+                ) -> tuple[int, int] | None:
     """The first stretch of at least ``m`` samples within [a, b) whose every gyro and
-    accelerometer sample is within ``gyro_dps`` / ``acc`` of the stretch's own mean (extended
-    a quarter of ``m`` at a time while it stays so), or None.
+    accelerometer sample is within ``gyro_dps`` / ``acc`` of the stretch's own mean and whose
+    rate holds one value (:func:`holds_one_rate`), extended a quarter of ``m`` at a time (an
+    eighth of its length once that is more) while it stays so, or None.
 
     :func:`rest_mask` compares each sample with its own centred window's mean, which a rate
     changing linearly passes whatever its slope: a slow turn whose yaw rate ramps by 6 deg/s
     per second over 1.5 s (the shipped flight at t = 17 s, up to 5 deg/s) was a "rest", its
     mean rate taken for bias (z 0.86 deg/s off, session 4 T8). A bias is the rate of a stretch
-    that holds one value, so the stretch is checked against its own mean."""
+    that holds one value, so the stretch is checked against its own mean, and its thirds
+    against each other (a gentler ramp stays within ±2 deg/s of the mean over a second)."""
     thr_g = math.radians(gyro_dps)
 
     def ok(i: int, j: int) -> bool:
-        return _steady_over(gyro[i:j], thr_g) and _steady_over(accel[i:j], acc)
+        return _steady_over(gyro[i:j], thr_g) and _steady_over(accel[i:j], acc) and \
+            holds_one_rate(gyro[i:j], m, rate_hz)
 
     if b - a >= m and ok(a, b):
         return a, b
@@ -255,8 +303,8 @@ def steady_part(gyro: np.ndarray, accel: np.ndarray, a: int, b: int, m: int,
     for i in range(a, b - m + 1, step):
         if ok(i, i + m):
             j = i + m
-            while j < b and ok(i, min(b, j + step)):
-                j = min(b, j + step)
+            while j < b and ok(i, min(b, j + max(step, (j - i) // 8))):
+                j = min(b, j + max(step, (j - i) // 8))
             return i, j
     return None
 
@@ -280,7 +328,7 @@ def first_rest(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
             continue
         if not strict:
             return int(a), int(b)
-        part = steady_part(gyro, accel, int(a), int(b), m)
+        part = steady_part(gyro, accel, int(a), int(b), m, rate_hz=rate_hz)
         if part is not None and t[part[1] - 1] - t[part[0]] >= min_s * (1 - 1e-9):
             return part
     return None
@@ -288,9 +336,13 @@ def first_rest(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
 
 def initial_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                  min_s: float = 1.0, search_s: float = 60.0) -> np.ndarray | None:
-    """The mean gyro reading of the first rest period of at least ``min_s`` within the first
-    ``search_s`` (the thesis' pre-flight bias calibration), or None when there is none."""
-    found = first_rest(gyro, accel, t, rate_hz, min_s, search_s)
+    """The mean gyro reading of the first rest of at least ``min_s`` within the first
+    ``search_s`` (the thesis' pre-flight bias calibration), or None when there is none. A rest
+    is a stretch holding one rate (:func:`first_rest` ``strict``, the one the quaternion
+    filter and the smoother start from): :func:`rest_mask` alone passes a rate ramping
+    linearly through its window, so a slow turn into or out of the still start was averaged
+    into the bias."""
+    found = first_rest(gyro, accel, t, rate_hz, min_s, search_s, strict=True)
     if found is None:
         return None
     return gyro[found[0]:found[1]].mean(axis=0)
@@ -306,11 +358,16 @@ def alignment_sigma(gyro: np.ndarray, rate_hz: float) -> np.ndarray:
 
 def still_start(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
                 seconds: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
-    """Initial alignment, as a real-time INS does it: when the first ``seconds`` are still,
+    """Initial alignment, as a real-time INS does it: when the first ``seconds`` are still (a
+    rest as :func:`first_rest` ``strict`` has it: :func:`rest_mask` and :func:`steady_part`),
     their mean gyro reading and its 1σ (rad/s) as the starting bias; else None."""
     n = max(2, int(round(seconds * rate_hz)))
     if len(gyro) <= n:
         return None
-    if rest_mask(gyro[:n], accel[:n], rate_hz, window_s=min(seconds, 1.0)).all():
+    # still as a rest is (first_rest strict): a slow turn ramping through the first second
+    # passes rest_mask, and its mean rate started the bias (8 deg/s falling to 0 over 3 s:
+    # the quaternion filter's bias 117 mrad/s off, its yaw 363° off in 60 s)
+    if rest_mask(gyro[:n], accel[:n], rate_hz, window_s=min(seconds, 1.0)).all() and \
+            steady_part(gyro, accel, 0, n, n, rate_hz=rate_hz) == (0, n):
         return gyro[:n].mean(axis=0), alignment_sigma(gyro[:n], rate_hz)
     return None
