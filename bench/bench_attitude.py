@@ -26,7 +26,7 @@ after 10 s, and the axes of the final estimate (``fuse --json``'s ``gyro_bias.fi
 ``final_sigma``), whose |error| ≤ 2σ. BROAD's truth was the median of gyro − optical rate over
 the trial, itself uncertain by 0.1–1.5 mrad/s (the differentiated optical rate's noise, the
 gyro's 1.065 mrad/s count steps), more than the σ after a rest; it is now the rests' mean gyro
-(the first and the last rest of a trial differ by ≤ 0.44 mrad/s, printed per trial). VQF's own
+(the first and the last rest of a trial differ by 0.02–0.53 mrad/s, printed per trial). VQF's own
 σ (``biasSigma``) is scored the same way.
 The same two figures for the smoother: its floor is :func:`smooth` itself with the true bias as
 its offline bias trajectory (the zero-phase integration that gives its heading, and its blend),
@@ -442,6 +442,68 @@ def simulated(seeds: list[int]) -> None:
                 "yaw drift, bias error", rows)
 
 
+def _rest_error(d: ImuData, truth: np.ndarray, r: tuple[int, int] | None,
+                b: np.ndarray | None = None) -> float:
+    """The largest |bias − truth| of a rest [a, b) (mrad/s; its mean gyro unless ``b``)."""
+    if r is None:
+        return float("nan")
+    m = d.gyro[r[0]:r[1]].mean(axis=0) if b is None else b
+    return float(np.abs(m - truth[(r[0] + r[1]) // 2]).max()) * 1e3
+
+
+TURNS = ((8.0, 3.0), (10.0, 2.0), (4.0, 3.0))
+"""Slow yaw turns put before a simulated still start: rate (deg/s) falling to 0 over s."""
+
+
+def slow_turn(seeds: list[int]) -> None:
+    """The pre-flight rest behind a slow turn into the still start (issue 13's leftovers): the
+    bias error of the stretch :func:`rest_mask` alone passes (the finder every pre-flight
+    method used) against :func:`initial_bias` (one rate held, the finder they all use now),
+    and each method's inclination RMSE and yaw drift with the turn against without it."""
+    import tempfile
+
+    from imucal.algo.attitude.offline_bias import first_rest, initial_bias
+    from imucal.sim.simulator import SimSettings, simulate
+    from imucal.sim.truth import with_slow_turn
+
+    methods = ("complementary", "compensation", "gyro", "vqf", "vqf-offline", "quaternion",
+               "smoother")
+    print("\nslow yaw turn before the still start (60 s, drones at 1.5 g; the methods' figures "
+          "with the turn → without it; yaw drift over the whole recording, inclination over "
+          "the original's samples):")
+    print(f"{'case':34s} {'bias err mrad/s':>22s}   " + " ".join(f"{m[:12]:>25s}"
+                                                              for m in methods))
+    print(f"{'':34s} {'rest_mask now':>22s}   " + " ".join(f"{'incl°       yaw°':>25s}"
+                                                            for _ in methods))
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind, seed in [("flight", s) for s in seeds] + [("drone", s) for s in seeds[:4]]:
+            p = Path(tmp) / "t.mcap"
+            simulate(SimSettings(scenario=kind, seed=seed, duration_s=60.0,
+                                 vibration_g=1.5 if kind == "drone" else None)).write(p)
+            d, truth = calibrated_with_truth(p)
+            assert d.truth_q is not None
+            base = {m: fuse(d, fuse_settings(m)).q for m in methods}
+            for rate, secs in TURNS:
+                dd, tr = with_slow_turn(d, truth, rate, secs)
+                assert dd.truth_q is not None
+                old = first_rest(dd.gyro, dd.accel, dd.t, dd.rate_hz)
+                b = initial_bias(dd.gyro, dd.accel, dd.t, dd.rate_hz)
+                found = first_rest(dd.gyro, dd.accel, dd.t, dd.rate_hz, strict=True)
+
+                after = dd.t >= secs
+                cells = []
+                for m in methods:
+                    q = fuse(dd, fuse_settings(m)).q
+                    cells.append(f"{inclination_rmse_deg(q[after], dd.truth_q[after]):5.2f}→"
+                                 f"{inclination_rmse_deg(base[m], d.truth_q):5.2f} "
+                                 f"{_yaw_drift_deg(q, dd.truth_q):6.1f}→"
+                                 f"{_yaw_drift_deg(base[m], d.truth_q):5.1f}")
+                name = f"{kind} {seed}, {rate:g} deg/s → 0 in {secs:g} s"
+                print(f"{name:34s} {_rest_error(dd, tr, old):10.2f} "
+                      f"{_rest_error(dd, tr, found, b):10.2f}   "
+                      + " ".join(f"{c:>25s}" for c in cells), flush=True)
+
+
 def sweep_bench() -> None:
     """The old fixed grid against the log-T grid with refinement, on 120 s flights."""
     import tempfile
@@ -512,11 +574,11 @@ def main() -> None:
     ap.add_argument("--speed-samples", type=int, default=1_000_000)
     ap.add_argument("--seeds", default="0,1,2,3,4,5")
     ap.add_argument("--only", default="", help="comma list of sections: broad, broad-bias, "
-                    "sim, sweep, preflight, speed, free")
+                    "sim, sweep, preflight, turn, speed, free")
     a = ap.parse_args()
     seeds = [int(x) for x in a.seeds.split(",")]
     only = set(a.only.split(",")) if a.only else {"broad", "broad-bias", "sim", "sweep",
-                                                  "preflight", "speed", "free"}
+                                                  "preflight", "turn", "speed", "free"}
     if not SHARED.exists() and only & {"broad", "broad-bias", "speed"}:
         raise SystemExit("../shared/data/broad not found")
     if "broad" in only:
@@ -529,6 +591,8 @@ def main() -> None:
         sweep_bench()
     if "preflight" in only:
         preflight_curves(seeds)
+    if "turn" in only:
+        slow_turn(seeds)
     if "speed" in only:
         speed(a.speed_samples)
     if "free" in only:

@@ -9,7 +9,6 @@ truth with a slow yaw turn put in front of a simulated flight's still start."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -20,30 +19,7 @@ from imucal.algo.attitude.offline_bias import first_rest, holds_one_rate, initia
 from imucal.analysis.fuse import fuse, inclination_rmse_deg
 from imucal.analysis.fuse_settings import fuse_settings
 from imucal.sim.simulator import SimSettings, simulate
-from imucal.sim.truth import calibrated_with_truth
-
-
-def with_turn(d, truth, rate_dps: float, seconds: float):
-    """``d`` with a yaw turn about the vertical before its still start, its rate falling
-    linearly from ``rate_dps`` to 0 over ``seconds`` into the still start (the sensor held in
-    its starting attitude, the accelerometer and the gyro's noise those of the still start,
-    repeated), and its truth: the turn's attitude, and the bias truth, before the original's."""
-    fs = d.rate_hz
-    n = int(round(seconds * fs))
-    tt = np.arange(n) / fs
-    w = math.radians(rate_dps) * (1.0 - tt / seconds)
-    psi = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) / fs)])
-    psi -= psi[-1] + w[-1] / fs  # the turn ends where the original starts
-    q0 = np.tile(d.truth_q[0], (n, 1))
-    qz = np.stack([np.cos(psi / 2), 0 * psi, 0 * psi, np.sin(psi / 2)], axis=1)
-    body = quat.rotate_inverse(q0, np.stack([0 * w, 0 * w, w], axis=1))
-    a, b = first_rest(d.gyro, d.accel, d.t, fs, strict=True)
-    k = np.arange(n) % (b - a) + a
-    out = dataclasses.replace(
-        d, t=np.concatenate([tt, d.t + seconds]), gyro=np.vstack([d.gyro[k] + body, d.gyro]),
-        accel=np.vstack([d.accel[k], d.accel]), temp=np.concatenate([d.temp[k], d.temp]),
-        truth_q=np.vstack([quat.multiply(qz, q0), d.truth_q]), truth_omega=None)
-    return out, np.vstack([truth[k], truth])
+from imucal.sim.truth import calibrated_with_truth, with_slow_turn
 
 
 def _yaw_drift_deg(q, q_true) -> float:
@@ -90,7 +66,7 @@ def test_a_slow_turn_at_the_start_is_not_the_pre_flight_rest(flight, rate_dps, s
     75, 38 and 1.6–2.0 (it took the slower ramps' first second); now 0.03–0.15 mrad/s, the still
     start's own (0.04–0.15 without a turn)."""
     d, truth = flight
-    dd, tr = with_turn(d, truth, rate_dps, seconds)
+    dd, tr = with_slow_turn(d, truth, rate_dps, seconds)
     a, b = first_rest(dd.gyro, dd.accel, dd.t, dd.rate_hz, search_s=60.0, strict=True)
     # the stretch rest_mask alone passes starts inside the turn, the rest after it
     old = first_rest(dd.gyro, dd.accel, dd.t, dd.rate_hz, search_s=60.0)
@@ -111,7 +87,7 @@ def test_every_pre_flight_method_with_a_slow_turn_at_the_start_is_as_without(fli
     turn's first second for its still alignment (bias 116 mrad/s off, yaw 381°), and the
     smoother keep their bias within 5 mrad/s."""
     d, truth = flight
-    dd, tr = with_turn(d, truth, 8.0, 3.0)
+    dd, tr = with_slow_turn(d, truth, 8.0, 3.0)
     after = dd.t >= 3.0
     for m in ("complementary", "compensation", "gyro", "vqf", "vqf-offline"):
         base = fuse(d, fuse_settings(m))

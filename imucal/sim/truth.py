@@ -37,3 +37,40 @@ def calibrated_with_truth(path: str | Path, offset_dps: float = 0.3
     temp = uniform_filter1d(d0.temp, max(1, int(5 * d0.rate_hz)), mode="nearest")
     truth = (np.array(tp["gyro_tempco"])[None] * (temp - tp["temp_ref_c"])[:, None] - off) @ m.T
     return d, truth
+
+
+def with_slow_turn(d: ImuData, truth: np.ndarray, rate_dps: float, seconds: float
+                   ) -> tuple[ImuData, np.ndarray]:
+    """``d`` (a simulated session with its truth, :func:`calibrated_with_truth`, that starts
+    still) with a yaw turn about the vertical put before its still start: the rate falls
+    linearly from ``rate_dps`` to 0 over ``seconds`` into the still start, the sensor held in
+    its starting attitude (no centripetal acceleration), the accelerometer and the gyro's noise
+    those of the still start repeated; and the bias truth before the original's. The attitude
+    truth is the turn's, then the original's (the turn ends where it starts). What a rest
+    finder must not take for a rest (tests/test_preflight_rest.py, bench/bench_attitude.py)."""
+    import dataclasses
+
+    from imucal.algo import quaternion as quat
+    from imucal.algo.attitude.offline_bias import first_rest
+
+    if d.truth_q is None:
+        raise ImucalError(f"{d.name}: holds no attitude truth (a simulated session is needed)")
+    fs = d.rate_hz
+    n = int(round(seconds * fs))
+    tt = np.arange(n) / fs
+    w = np.radians(rate_dps) * (1.0 - tt / seconds)
+    psi = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) / fs)])
+    psi -= psi[-1] + w[-1] / fs  # the turn ends where the original starts
+    q0 = np.tile(d.truth_q[0], (n, 1))
+    qz = np.stack([np.cos(psi / 2), 0 * psi, 0 * psi, np.sin(psi / 2)], axis=1)
+    body = quat.rotate_inverse(q0, np.stack([0 * w, 0 * w, w], axis=1))
+    found = first_rest(d.gyro, d.accel, d.t, fs, strict=True)
+    if found is None or found[0] != 0:
+        raise ImucalError(f"{d.name}: does not start still (the turn goes before a still start)")
+    k = np.arange(n) % (found[1] - found[0])
+    out = dataclasses.replace(
+        d, t=np.concatenate([tt, d.t + seconds]), gyro=np.vstack([d.gyro[k] + body, d.gyro]),
+        accel=np.vstack([d.accel[k], d.accel]),
+        temp=None if d.temp is None else np.concatenate([d.temp[k], d.temp]),
+        truth_q=np.vstack([quat.multiply(qz, q0), d.truth_q]), truth_omega=None)
+    return out, np.vstack([truth[k], truth])

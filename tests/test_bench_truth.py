@@ -1,0 +1,65 @@
+"""bench/bench_attitude.py's BROAD gyro-bias truth is the trials' rests (the mean gyro where the
+optical rate is ≈ 0), not the median of gyro − optical rate over the trial: checked on a
+simulated session whose bias is known, and for what it says of BROAD itself."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from imucal.sim.simulator import SimSettings, simulate
+from imucal.sim.truth import calibrated_with_truth
+
+ROOT = Path(__file__).resolve().parents[1]
+BROAD = ROOT.parent / "shared" / "data" / "broad"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_attitude",
+                                                  ROOT / "bench" / "bench_attitude.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_rest_truth_is_the_simulators_bias(tmp_path):
+    """A simulated flight (its still start before take-off, then manoeuvres) scored as BROAD is:
+    at its rest the rests' truth equals the simulator's residual bias to 0.15 mrad/s on every
+    axis (the Earth's rate, 0.07 mrad/s, is in the gyro and not in that truth); held after it
+    through the flight, it misses the warming sensor's bias by what that moved (≤ 0.5 mrad/s
+    here: BROAD's trials end in a rest, between which the truth is interpolated)."""
+    bench = _bench()
+    p = tmp_path / "f.mcap"
+    simulate(SimSettings(scenario="flight", seed=2, duration_s=30.0)).write(p)
+    d, truth = calibrated_with_truth(p)
+    d = dataclasses.replace(d, temp=None)
+    movement = d.t > 5.0  # the take-off at 5 s: the first 5 s are the rest
+    est, rest, moved = bench.broad_rest_truth(d, d.truth_q, movement)
+    assert rest[:int(4 * d.rate_hz)].mean() > 0.9 and not rest[movement].any()
+    assert np.abs(est[rest] - truth[rest]).max() < 0.00015, np.abs(est - truth).max(axis=0)
+    assert np.abs(est - truth).max() < 0.0005
+    assert moved == 0.0  # one rest: first and last are the same
+    # the old truth, the median of gyro − optical rate over the trial, is further off
+    from imucal.algo import quaternion as quat
+
+    q = d.truth_q
+    w = quat.to_rotvec(quat.multiply(quat.conjugate(q[:-1]), q[1:])) * d.rate_hz
+    old = np.median(d.gyro[:-1] - w, axis=0)
+    assert np.abs(old - truth[0]).max() > np.abs(est[0] - truth[0]).max()
+
+
+@pytest.mark.skipif(not BROAD.exists(), reason="../shared/data/broad not present")
+def test_broad_rests_agree_from_start_to_end():
+    """Every BROAD trial has ≥ 60 s of rest; its first and last rests' mean gyro differ by at
+    most 0.6 mrad/s (measured 0.02–0.53), below the old truth's 0.1–1.6 mrad/s uncertainty."""
+    bench = _bench()
+    for d, q_true, mask in bench.trials():
+        est, rest, moved = bench.broad_rest_truth(d, q_true, mask)
+        assert rest.sum() / d.rate_hz > 60.0, d.name
+        assert moved < 0.0006, (d.name, moved)
+        assert est.shape == (d.n, 3) and np.all(np.isfinite(est))
