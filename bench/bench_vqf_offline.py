@@ -39,10 +39,11 @@ def recording(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def run(which: str, g: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple:
+    """The result by ``which`` (imucal's blocks, also on a short recording, or the package)."""
     if which == "imucal":
         from imucal.algo.attitude.offline_vqf import offline_vqf
 
-        return offline_vqf(g, a, 0.001, b)
+        return offline_vqf(g, a, 0.001, b, whole_below=0)
     from vqf import offlineVQF
 
     out = offlineVQF(np.ascontiguousarray(g - b), a, None, 0.001)
@@ -103,9 +104,10 @@ def main() -> None:
         ratios.append((t1 - t0) / (t2 - t1))
         print(f"  pair {k + 1}: imucal blocks {t1 - t0:6.2f} s  vqf.offlineVQF {t2 - t1:6.2f} s  "
               f"ratio {ratios[-1]:.2f}", flush=True)
-    print(f"time ratio (median of pairs): {np.median(ratios):.2f} (target ≤ 1.3), "
-          f"load average {os.getloadavg()[0]:.2f} at the end")
-    print(f"same bits (attitude, bias, rest, σ): {same}")
+    if ratios:
+        print(f"time ratio (median of pairs): {np.median(ratios):.2f} (target ≤ 1.3), "
+              f"load average {os.getloadavg()[0]:.2f} at the end")
+        print(f"same bits (attitude, bias, rest, σ): {same}")
 
 
 if __name__ == "__main__":
