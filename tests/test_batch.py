@@ -202,10 +202,77 @@ def test_summary_flags_the_odd_board_robustly():
     doc = summarise("calibrate", rows)
     flagged = [(o["board"], o["parameter"]) for o in doc["outliers"]]
     assert flagged == [("b7", "accel_bias_x")]
-    med, mad, z = robust_z(bias)
+    med, mad, scale, z = robust_z(bias)
     assert med == pytest.approx(np.median(bias)) and abs(z[7]) > 3.5
+    assert scale == pytest.approx(mad / 0.6745) and doc["statistics"]["accel_bias_x"]["z_from"] == "mad"
     others = np.delete(bias, 7)
     assert abs(med - np.median(others)) < 0.01  # not pulled to the outlier
+
+
+def _bias_rows(values: list[float]) -> list[dict]:
+    return [{"file": f"f{i}.mcap", "ok": True, "error": None,
+             "batch": {"board": {"id": f"b{i}", "source": "test"}},
+             "accel": {"bias": [v, 0.0, 0.0], "scale": [1.0, 1.0, 1.0]},
+             "gyro": {"bias": [0.0, 0.0, 0.0]}} for i, v in enumerate(values)]
+
+
+def test_mad_zero_falls_back_to_the_mean_absolute_deviation():
+    """Half the boards or more on one value: the MAD is 0 and the score is Iglewicz & Hoaglin's
+    (x − median)/(1.253314·MeanAD) — finite, and by hand; session 5 T1 printed ±1e308."""
+    from imucal.batch.summary import robust_z, summarise
+
+    x = np.array([5.02716, 5.02716, 2.55806])  # the finding's three boards
+    med, mad, scale, z = robust_z(x)
+    mean_ad = (5.02716 - 2.55806) / 3
+    assert mad == 0 and med == 5.02716 and scale == pytest.approx(1.253314 * mean_ad)
+    assert z[2] == pytest.approx(-2.4691 / (1.253314 * mean_ad)) and z[2] == pytest.approx(-2.393, abs=1e-3)
+    assert summarise("calibrate", _bias_rows(list(x)))["outliers"] == []  # |z| 2.4 < 3.5
+    # five boards on one value and one far off: the fallback still flags it, with a finite z
+    doc = summarise("calibrate", _bias_rows([0.0] * 5 + [1.0]))
+    (o,) = [o for o in doc["outliers"] if o["parameter"] == "accel_bias_x"]
+    assert o["board"] == "b5" and o["z_from"] == "mean_ad" and o["mad"] == 0
+    assert o["robust_z"] == pytest.approx(1.0 / (1.253314 * 1 / 6))  # 4.787
+    st = doc["statistics"]["accel_bias_x"]
+    assert st["z_from"] == "mean_ad" and st["z_scale"] == pytest.approx(1.253314 / 6)
+    # every board the same: no score, no outlier (null in --json)
+    med, mad, scale, z = robust_z(np.array([1.5, 1.5, 1.5]))
+    assert (med, mad, scale, z) == (1.5, 0.0, None, None)
+    st = summarise("calibrate", _bias_rows([1.5, 1.5, 1.5]))["statistics"]["accel_bias_x"]
+    assert st["z_scale"] is None and st["z_from"] is None
+
+
+def test_batch_with_boards_of_one_value_flags_none_and_prints_no_huge_z(tmp_path):
+    """Session 5 T1's batch: two boards with one value (an export and its copy) and a third
+    board — before, MAD 0 made the third an outlier on every parameter with z ±1e308 printed as
+    a 309-digit number; Iglewicz & Hoaglin's fallback gives it z 3/1.253314 = 2.39, no outlier.
+    And a session named .csv is read as a session (the loader sniffs it), so it is its
+    session's board, not a board of its own."""
+    src = ROOT / "sample_logs" / "static.mcap"
+    (tmp_path / "a.mcap").write_bytes(src.read_bytes())
+    (tmp_path / "wrongext.csv").write_bytes(src.read_bytes())
+    out = tmp_path / "exports"
+    out.mkdir()
+    run_here("export", str(src), "-o", str(out / "c.csv"))
+    (out / "d.csv").write_bytes((out / "c.csv").read_bytes())
+    files = [str(tmp_path / "a.mcap"), str(tmp_path / "wrongext.csv"), str(out / "c.csv"),
+             str(out / "d.csv")]
+    r = run_here("batch", "drift", *files, "--workers", "0", "--json")
+    doc = json.loads(r.stdout)
+    boards = {Path(row["file"]).name: row["batch"]["board"]["id"] for row in doc["results"]}
+    assert boards["wrongext.csv"] == boards["a.mcap"] == "sim:seed 3", boards
+    assert len(doc["boards"]) == 3
+    assert doc["outliers"] == [], doc["outliers"]
+    zero = [st for st in doc["statistics"].values() if st["mad"] == 0]
+    assert zero and all(st["z_from"] in ("mean_ad", None) for st in zero)
+    human = run_here("batch", "drift", *files, "--workers", "0")
+    assert "outlier:" not in human.stdout and "0000000000" not in human.stdout
+    assert "no outliers across the boards" in human.stdout
+
+
+def test_the_printed_z_is_formatted_like_the_others():
+    from imucal.batch.summary import format_z
+
+    assert format_z(4.787) == "+4.8" and format_z(-2.393) == "-2.4" and format_z(None) == "—"
 
 
 def test_batch_report_writes_each_report_and_the_html_summary(sessions, tmp_path):

@@ -26,6 +26,9 @@ def test_sample_log_is_reproducible(tmp_path, command):
     i = args.index("-o")
     shipped = ROOT / args[i + 1]
     args[i + 1] = str(tmp_path / "again.mcap")
+    # as in a checkout, the file is already there: the documented command replaces it (--force)
+    (tmp_path / "again.mcap").write_bytes(b"an older sample log")
+    assert "--force" in args
     run_here(*args)
     a, b = read_session(shipped), read_session(tmp_path / "again.mcap")
     assert a.samples > 1000 and not a.truncated and a.truth is not None

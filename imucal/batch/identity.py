@@ -29,14 +29,22 @@ LOG_BOARD_KEYS = ("sys_uuid", "board_id", "sysid_sw_type", "ver_hw")
 def board_identity(path: str | Path, options: dict[str, Any] | None = None) -> dict[str, str]:
     """``{"id": …, "source": …}`` for the recording at ``path`` (``options``: the command's,
     for a flight log's --imu/--topic)."""
+    from imucal.io.load import input_kind, is_session_file
+    from imucal.logs.common import SourceSelection
+
     path = Path(path)
+    options = options or {}
     try:
-        if path.suffix.lower() == ".mcap" and path.is_file():
+        # what the loader reads the file as (by its content, as the command does), not its
+        # name: an MCAP session named .csv is that session's board (session 5 T1)
+        kind = input_kind(path, SourceSelection(imu=options.get("imu"),
+                                                topic=options.get("topic")))
+        if path.is_file() and (kind == "session" or is_session_file(path)):
             found = _from_mcap(path)
             if found is not None:
                 return found
-        if path.suffix.lower() != ".csv":
-            found = _from_log(path, options or {})
+        if kind != "csv":
+            found = _from_log(path, options)
             if found is not None:
                 return found
     except Exception:  # noqa: BLE001 - an identity we cannot read is the file's own

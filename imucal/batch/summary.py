@@ -4,7 +4,10 @@ A board's value of a parameter is the median over its sessions. Across boards, a
 outlier when its robust z-score ``0.6745·(x − median)/MAD`` exceeds :data:`OUTLIER_Z` in
 magnitude (Iglewicz & Hoaglin's modified z-score; MAD: the median absolute deviation from the
 median), judged only with at least :data:`MIN_BOARDS` boards. Median and MAD are not pulled by the
-outliers themselves, as a mean and standard deviation would be.
+outliers themselves, as a mean and standard deviation would be. When at least half the boards
+share one value the MAD is 0; then the score is Iglewicz & Hoaglin's fallback
+``(x − median)/(1.253314·MeanAD)`` (MeanAD: the mean absolute deviation from the median), and when
+that is 0 too (every board the same) there is no score and no outlier (docs/batch.md).
 """
 
 from __future__ import annotations
@@ -116,17 +119,29 @@ def key_numbers(command: str, row: dict[str, Any]) -> dict[str, float]:
     return out
 
 
-def robust_z(values: np.ndarray) -> tuple[float, float, np.ndarray]:
-    """(median, MAD, modified z-scores) of ``values``; with MAD = 0 a value off the median has
-    an infinite score (the others all agree exactly)."""
+MAD_SCALE = 0.6745
+"""z = 0.6745·(x − median)/MAD: the MAD of a normal distribution is 0.6745 σ."""
+MEAN_AD_SCALE = 1.253314
+"""z = (x − median)/(1.253314·MeanAD) when the MAD is 0: the mean absolute deviation of a normal
+distribution is σ/1.253314 (√(2/π) σ)."""
+
+
+def robust_z(values: np.ndarray) -> tuple[float, float, float | None, np.ndarray | None]:
+    """(median, MAD, scale, modified z-scores) of ``values``: z = (x − median)/scale with scale
+    MAD/0.6745, or — when the MAD is 0 (half the values or more are one value) — 1.253314 times
+    the mean absolute deviation from the median (Iglewicz & Hoaglin); when that is 0 too (every
+    value the same) scale and z are None: there is no spread to measure a distance in."""
     med = float(np.median(values))
-    mad = float(np.median(np.abs(values - med)))
     dev = values - med
+    mad = float(np.median(np.abs(dev)))
     if mad > 0:
-        z = 0.6745 * dev / mad
+        scale = mad / MAD_SCALE
     else:
-        z = np.where(dev == 0, 0.0, np.copysign(np.inf, dev))
-    return med, mad, z
+        mean_ad = float(np.mean(np.abs(dev)))
+        if not mean_ad > 0:
+            return med, mad, None, None
+        scale = MEAN_AD_SCALE * mean_ad
+    return med, mad, scale, dev / scale
 
 
 def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -157,19 +172,28 @@ def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
         if len(have) < MIN_BOARDS:
             continue
         x = np.array([v for _, v in have])
-        med, mad, z = robust_z(x)
-        stats[name] = {"median": med, "mad": mad, "boards": len(have)}
+        med, mad, scale, z = robust_z(x)
+        stats[name] = {"median": med, "mad": mad, "boards": len(have), "z_scale": scale,
+                       "z_from": None if scale is None else "mad" if mad > 0 else "mean_ad"}
+        if z is None:
+            continue  # every board the same value: no score, no outlier
         for (board, v), zi in zip(have, z, strict=True):
             if abs(zi) > OUTLIER_Z:
                 outliers.append({"board": board, "parameter": name, "value": v, "median": med,
-                                 "mad": mad, "robust_z": float(zi) if math.isfinite(zi) else
-                                 (1e308 if zi > 0 else -1e308)})
+                                 "mad": mad, "robust_z": float(zi),
+                                 "z_from": stats[name]["z_from"]})
     return {"values": values, "boards": list(boards.values()), "outliers": outliers,
             "statistics": stats,
             "parameters": {n: UNITS.get(n.rsplit("_", 1)[0] if n[-2:] in ("_x", "_y", "_z")
                                         else n, "") for n in names},
             "outlier_rule": f"|0.6745·(x − median)/MAD| > {OUTLIER_Z} across ≥ {MIN_BOARDS} "
-                            "boards (each board: the median of its sessions)"}
+                            "boards (each board: the median of its sessions; MAD 0: "
+                            "(x − median)/(1.253314·MeanAD); all equal: no outlier)"}
+
+
+def format_z(z: float | None) -> str:
+    """A robust z as the console and HTML summaries print it (``+5.2``; "—" for none)."""
+    return "—" if z is None or not math.isfinite(z) else f"{z:+.1f}"
 
 
 def _order(command: str, name: str) -> tuple[int, str]:

@@ -162,7 +162,7 @@ def _write_summary(path: Path, command: str, doc: dict[str, Any]) -> None:
 
 
 def _print(command: str, doc: dict[str, Any]) -> None:
-    from imucal.batch.summary import display_columns, display_groups, row_warnings, with_values
+    from imucal.batch.summary import display_columns, display_groups, format_z, row_warnings, with_values
 
     cols = with_values(display_columns(command, doc), doc)  # no column of "—" only
     title = (f"batch {command}: {len(doc['results'])} files, {len(doc['boards'])} boards, "
@@ -195,7 +195,7 @@ def _print(command: str, doc: dict[str, Any]) -> None:
     for o in doc["outliers"]:
         console.print(f"  [bold red]outlier:[/] {escape(o['board'])} {escape(o['parameter'])} = "
                       f"{o['value']:.6g} (median of the boards {o['median']:.6g}, robust z "
-                      f"{o['robust_z']:+.1f})")
+                      f"{format_z(o['robust_z'])})")
     if not doc["outliers"] and len(doc["boards"]) >= 3:
         console.print("  no outliers across the boards (robust z within ±3.5)")
 

@@ -80,6 +80,12 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
     return plausible_csv(_enough(data, path), path, units), None
 
 
+def input_kind(path: str | Path, selection: SourceSelection | None = None) -> str:
+    """What :func:`load_imu` reads ``path`` as, by its content: "session", "csv" or the flight
+    log's kind (imucal.logs.log_kind); raises ImucalError for what none of them reads."""
+    return _input_kind(Path(path), selection or DEFAULT_SELECTION)
+
+
 def _input_kind(path: Path, sel: SourceSelection) -> str:
     """"session", "csv" or the flight log's kind (imucal.logs.log_kind), refusing what none of
     them reads."""

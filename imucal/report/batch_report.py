@@ -10,16 +10,16 @@ from typing import Any
 
 import numpy as np
 
-from imucal.batch.summary import failure_text, row_warnings
+from imucal.batch.summary import failure_text, format_z, row_warnings
 from imucal.report.html_report import Report, Section, esc
 from imucal.report.plots import _plt, to_svg
 
 
 def distribution(name: str, unit: str, boards: list[str], values: list[float],
-                 median: float | None, mad: float | None, flagged: set[str],
+                 median: float | None, scale: float | None, flagged: set[str],
                  z_limit: float) -> str:
     """One parameter across boards: a dot per board (outliers red and named), the median and
-    the band of robust |z| ≤ ``z_limit``."""
+    the band of robust |z| ≤ ``z_limit`` (``scale``: z = (x − median)/scale; None: no band)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.6, 1.9))
     x = np.asarray(values, float)
@@ -33,8 +33,8 @@ def distribution(name: str, unit: str, boards: list[str], values: list[float],
                     color="#d62728")
     if median is not None:
         ax.axvline(median, color="#444", lw=1)
-        if mad:
-            half = z_limit * mad / 0.6745
+        if scale:
+            half = z_limit * scale
             ax.axvspan(median - half, median + half, color="#2ca02c", alpha=0.12, lw=0)
     ax.set_ylim(-1, 1)
     ax.set_yticks([])
@@ -54,7 +54,7 @@ def build(command: str, doc: dict[str, Any], base: Path | None = None) -> Report
     if doc["outliers"]:
         s.table(["board", "parameter", "value", "median of boards", "MAD", "robust z"],
                 [[o["board"], o["parameter"], f"{o['value']:.6g}", f"{o['median']:.6g}",
-                  f"{o['mad']:.3g}", f"{o['robust_z']:+.1f}"] for o in doc["outliers"]])
+                  f"{o['mad']:.3g}", format_z(o["robust_z"])] for o in doc["outliers"]])
     else:
         s.text("No board is an outlier." if len(doc["boards"]) >= 3 else
                "Fewer than three boards: no outliers are judged.")
@@ -68,7 +68,7 @@ def build(command: str, doc: dict[str, Any], base: Path | None = None) -> Report
             continue
         st = doc["statistics"].get(name, {})
         svgs.append(distribution(name, unit, [b for b, _ in have], [v for _, v in have],
-                                 st.get("median"), st.get("mad"), flagged.get(name, set()),
+                                 st.get("median"), st.get("z_scale"), flagged.get(name, set()),
                                  3.5))
     if svgs:
         s.plots(svgs)
