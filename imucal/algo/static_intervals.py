@@ -30,28 +30,49 @@ def _odd_window(window: int) -> int:
     return window if window % 2 else window + 1
 
 
-def variance_norm(x: np.ndarray, window: int) -> np.ndarray:
+VARIANCE_BLOCK = 1 << 14
+"""Centres per block of :func:`variance_norm` (and rows per block of :func:`still_start`)."""
+
+
+def variance_norm(x: np.ndarray, window: int, block: int = VARIANCE_BLOCK) -> np.ndarray:
     """‖var(x[i−h : i+h+1])‖ (sample variance, n−1) for each centre i in [h, N−h); NaN elsewhere.
 
-    ``x`` N×3. Computed with cumulative sums of the globally centred data (float64), O(N)."""
+    ``x`` N×3. Computed with cumulative sums of the globally centred data (float64), O(N), a
+    block of ``block`` centres at a time: the prefix sums of the block and its window's rows
+    only (the running sum carried on from block to block adds the rows in order, as one
+    ``np.cumsum`` does), so the whole arrays' values to the bit with 8 bytes per sample (the
+    result) instead of 80 (``report -o x.csv`` of a recording that moves tries a
+    calibration; issue 19 item 1; tests/test_memory.py)."""
     window = _odd_window(window)
     h = window // 2
     n = len(x)
     out = np.full(n, np.nan)
     if n <= window:
         return out
-    xc = np.asarray(x, dtype=np.float64) - np.mean(x, axis=0)
-    c1 = np.zeros((n + 1, 3))
-    c2 = np.zeros((n + 1, 3))
-    np.cumsum(xc, axis=0, out=c1[1:])
-    xc *= xc  # in place: the same products as xc * xc, without another N×3 array
-    np.cumsum(xc, axis=0, out=c2[1:])
-    del xc
-    m = n + 1 - window  # centres; the rest row by row, a block of rows at a time (every value
-    for a in range(0, m, 1 << 16):  # is its row's own: the whole-array result, to the bit)
-        b = min(a + (1 << 16), m)
-        s1 = c1[a + window:b + window] - c1[a:b]
-        s2 = c2[a + window:b + window] - c2[a:b]
+    mean = np.mean(x, axis=0)
+    m = n + 1 - window  # centres
+    lo = 0  # c1, c2: the prefix sums c[lo], c[lo + 1], … (c[0] = 0, c[i] = xc[0] + … + xc[i−1])
+    c1 = np.zeros((1, 3))
+    c2 = np.zeros((1, 3))
+    for a in range(0, m, block):
+        b = min(a + block, m)
+        hi = lo + len(c1)  # c[lo … hi − 1] known; the block needs c[a … b + window − 1]
+        keep = slice(a - lo, None)
+        rows = np.asarray(x[hi - 1:b + window - 1], dtype=np.float64) - mean  # xc[hi−1 …]
+        squares = rows * rows  # the same products as xc * xc
+        if hi > 1:  # the running sums go on from c[hi − 1]
+            rows[0] += c1[-1]
+            squares[0] += c2[-1]
+        k = hi - a
+        n1 = np.empty((k + len(rows), 3))
+        n2 = np.empty_like(n1)
+        n1[:k], n2[:k] = c1[keep], c2[keep]
+        np.cumsum(rows, axis=0, out=n1[k:])
+        np.cumsum(squares, axis=0, out=n2[k:])
+        c1, c2, lo = n1, n2, a
+        del rows, squares
+        s1 = c1[window:window + b - a] - c1[:b - a]
+        s2 = c2[window:window + b - a] - c2[:b - a]
         var = (s2 - s1 * s1 / window) / (window - 1)
         np.maximum(var, 0.0, out=var)
         out[h + a:h + b] = np.linalg.norm(var, axis=1)
@@ -100,12 +121,27 @@ def still_start(vnorm: np.ndarray, window: int, factor: float = 4.0) -> int:
     own still start), or the whole recording."""
     h = _odd_window(window) // 2
     v = vnorm[h:]
-    v = v[np.isfinite(v)]
-    if len(v) == 0:
+    first: list[np.ndarray] = []  # the first window's worth of finite values (for the median)
+    need = _odd_window(window)
+    for a in range(0, len(v), VARIANCE_BLOCK):  # a block at a time: no copy of vnorm
+        if need <= 0:
+            break
+        f = v[a:a + VARIANCE_BLOCK]
+        f = f[np.isfinite(f)][:need]
+        first.append(f)
+        need -= len(f)
+    if not first or not sum(len(f) for f in first):
         return 0
-    ref = float(np.median(v[: _odd_window(window)]))
-    above = np.flatnonzero(v > factor * ref)
-    return int(len(v) + 2 * h if len(above) == 0 else above[0] + h)
+    ref = float(np.median(np.concatenate(first)))
+    count = 0  # finite values before the block: the index into vnorm[h:]'s finite values
+    for a in range(0, len(v), VARIANCE_BLOCK):
+        f = v[a:a + VARIANCE_BLOCK]
+        f = f[np.isfinite(f)]
+        above = np.flatnonzero(f > factor * ref)
+        if len(above):
+            return int(count + above[0] + h)
+        count += len(f)
+    return int(count + 2 * h)
 
 
 def extend(x: np.ndarray, intervals: list[Interval], max_samples: int, k: float = 4.0,

@@ -379,9 +379,35 @@ takes milliseconds where numba's import and cache load take 0.5–1 s (issue 19 
 def calibrate(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION,
               ) -> CalibrationResult:
     """Calibrate accelerometer and gyro from a session with still poses (SI units in)."""
+    return _calibrate_or_refuse(data, settings, False)
+
+
+class _AccelPartPassed(Exception):
+    """:func:`accel_part_refusal`: the accelerometer's part passed (the gyro's is next)."""
+
+
+def accel_part_refusal(data: ImuData, settings: CalibrationSettings = DEFAULT_CALIBRATION,
+                       ) -> tuple[bool, str | None]:
+    """What :func:`calibrate` makes of ``data`` before it reads the gyro (its still
+    intervals, the accelerometer's fit and checks): (False, its refusal, the error's words)
+    when it refuses there — as ``calibrate(data)`` then does, whatever the gyro holds — or
+    (True, None) when that part passes (the whole calibration decides then). ``data.gyro``
+    is not read: ``report -o x.csv`` of a recording that moves tries a calibration on the
+    accelerometer alone first, without decoding the gyro (issue 19 item 1)."""
+    try:
+        _calibrate_or_refuse(data, settings, True)
+    except _AccelPartPassed:
+        return True, None
+    except ImucalError as exc:
+        return False, str(exc)
+    raise AssertionError("the accelerometer's part ends in _AccelPartPassed")
+
+
+def _calibrate_or_refuse(data: ImuData, settings: CalibrationSettings,
+                         accel_only: bool) -> CalibrationResult:
     with plain_below(PLAIN_ROWS):
         try:
-            return _calibrate(data, settings)
+            return _calibrate(data, settings, accel_only)
         except ImucalError as exc:
             if not (settings.samples_per_pose and _POSE_COUNT_ERROR in str(exc)):
                 raise
@@ -419,7 +445,10 @@ def _samples_per_pose_cause(data: ImuData, settings: CalibrationSettings) -> str
             "leave it out")
 
 
-def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResult:
+def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = False,
+               ) -> CalibrationResult:
+    """:func:`calibrate`; ``accel_only``: :class:`_AccelPartPassed` raised where the gyro's
+    part would start (the first read of ``data.gyro``)."""
     g, g_source = resolve_gravity(settings)
     warnings: list[str] = []
     det = detect_intervals(data, settings, g)
@@ -505,6 +534,8 @@ def _calibrate(data: ImuData, settings: CalibrationSettings) -> CalibrationResul
 
     ups_g = [(iv.accel_mean - bias) @ matrix.T for iv in ivs]
     up_dirs = [u / np.linalg.norm(u) for u in ups_g]
+    if accel_only:
+        raise _AccelPartPassed
     gb, gyro = _gyro_part(data, ivs, up_dirs, settings, warnings)
     return CalibrationResult(
         method=method, gravity=g, gravity_source=g_source, intervals=ivs,

@@ -174,6 +174,18 @@ def try_calibrate(data: ImuData, settings: CalibrationSettings | None = None,
         return None, str(exc)
 
 
+def try_calibrate_accel(data: ImuData) -> tuple[bool, str | None]:
+    """:func:`try_calibrate`'s accelerometer part alone
+    (:func:`imucal.analysis.calibrate.accel_part_refusal`, ``data.gyro`` not read): (False,
+    the reason) when the calibration is refused there, as :func:`try_calibrate` then refuses
+    it; (True, None) when that part passes and the whole calibration decides."""
+    from imucal.analysis.calibrate import DEFAULT_CALIBRATION, accel_part_refusal
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return accel_part_refusal(data, DEFAULT_CALIBRATION)
+
+
 def try_tempcal(data: ImuData) -> TempcalResult | None:
     """The temperature model of a still recording through ≥ 10 °C, or None."""
     from imucal.analysis.tempcal import DEFAULT_TEMPCAL, tempcal

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
 import typer
 from rich.markup import escape
@@ -26,9 +26,6 @@ from imucal.commands.common import (
     console,
 )
 from imucal.errors import ImucalError
-
-if TYPE_CHECKING:
-    from imucal.io.imu_data import ImuData
 
 
 def report_cmd(
@@ -85,21 +82,11 @@ def report_cmd(
     check_outputs({"-o": output, "--summary": summary},
                   [session, calibration, attitude, reference],
                   writes={"-o": SAMPLES_CSV} if suffix == ".csv" else {})
-    written, loaded = False, None
     if suffix == ".csv" and summary is None and attitude is None and method is None and \
-            reference is None:
-        written, loaded = _still_table_of_counts(session, output, calibration, imu, topic)
-        if written:
-            return
-    if loaded is not None:  # a session that moves, decoded from what was read (its table
-        raw, decoded = loaded, None  # needs no session summary)
-        from imucal.commands.common import warn
-
-        for note in raw.load_warnings:
-            warn(note)
-    else:
-        raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
-                                              gyro_range, imu=imu, topic=topic)  # decoded once
+            reference is None and _table_of_counts(session, output, calibration, imu, topic):
+        return
+    raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
+                                          gyro_range, imu=imu, topic=topic)  # decoded once
     cal = read_calibration(calibration) if calibration is not None else None
     if cal is not None:
         from imucal.commands.common import warn
@@ -137,49 +124,83 @@ def report_cmd(
         console.print(f"  note: no calibration section: {escape(content.calibration_note)}")
 
 
-def _still_table_of_counts(session: Path, output: Path, calibration: Path | None,
-                           imu: int | None, topic: str | None) -> tuple[bool, ImuData | None]:
-    """``report -o x.csv`` of a still session (its table: the samples only, as
-    analyse(table_only=True) decides) written a block at a time from the counts, never the
-    whole recording as float arrays (issue 19 item 1; the bytes of the whole analysis' table,
-    tests/test_report.py): (True, None). Nothing printed or written when the table needs the
-    whole analysis: a recording that moves (its attitude): (False, its data, decoded from what
-    was read); a flight log, bag or CSV: (False, None)."""
-    from imucal.analysis.report_plan import STILL_FRACTION, still_fraction_of_counts
+def _table_of_counts(session: Path, output: Path, calibration: Path | None,
+                     imu: int | None, topic: str | None) -> bool:
+    """``report -o x.csv`` of a session (its table: what analyse(table_only=True) decides —
+    the samples, and the attitude of a recording that moves unless it calibrates) written a
+    block at a time, never the recording's attitude or Euler arrays, nor (but for a recording
+    whose poses a calibration is tried on) its float arrays (issue 19 item 1; the bytes of the
+    whole analysis' table, tests/test_report.py): True. Nothing printed or written for a
+    flight log, bag or CSV (False: the whole analysis)."""
+    from dataclasses import replace
+
+    from imucal._memory import release
+    from imucal.analysis.report_plan import (
+        STILL_FRACTION,
+        still_fraction_of_counts,
+        try_calibrate,
+        try_calibrate_accel,
+    )
+    from imucal.analysis.report_table import counts_rows, data_rows
     from imucal.commands.common import warn
     from imucal.io.calibration_file import read_calibration, temperature_warning_of
-    from imucal.io.imu_data import temperature_values
+    from imucal.io.imu_data import gyro_values, temperature_values
     from imucal.io.load import load_session_counts, session_data
     from imucal.io.output import atomic_output
     from imucal.logs.common import SourceSelection
-    from imucal.report.session_report import write_csv_of_counts
+    from imucal.report.session_report import write_csv_of_counts, write_table
 
     counts = load_session_counts(session, SourceSelection(imu=imu, topic=topic),
                                  keep_session=True)
     if counts is None:
-        return False, None
-    if still_fraction_of_counts(counts) < STILL_FRACTION:
-        return False, session_data(counts)
-    from dataclasses import replace
-
-    counts = replace(counts, session=None)  # the counter and times, before the table
-    from imucal._memory import release
-
-    release()
-    for note in counts.warnings:
-        warn(note)
+        return False
+    still = still_fraction_of_counts(counts)
+    release()  # its columns' pages, before anything else is decoded
+    for line in counts.warnings:
+        warn(line)
+    cal = None
     if calibration is not None:
         cal = read_calibration(calibration)
         temp = temperature_values(counts.raw) if counts.temperature else None
         if w := temperature_warning_of(temp, session.name, cal):
             warn(w)
         del temp
-    else:
-        cal = None
+    moving = still < STILL_FRACTION
+    poses = bool(counts.session is not None and counts.session.poses)
+    data, note = None, None
+    if moving and (poses or 0.2 < still):  # analyse tries a calibration: the
+        probe = session_data(counts, gyro=False)  # accelerometer's part first, the gyro
+        poses = bool(probe.poses)  # not decoded (most recordings that move are refused there)
+        counts = replace(counts, session=None)  # (its counter: the probe has gaps and poses)
+        release()
+        passed = False
+        if poses or 0.2 < still:
+            passed, note = try_calibrate_accel(probe)
+        if passed:  # the whole calibration decides: on the decoded arrays, which then give
+            data = replace(probe, gyro=gyro_values(counts.raw, counts.config))  # the table's
+            counts = replace(counts, raw=counts.raw[:0])  # rows (the counts let go)
+        del probe
+        release()
+        if data is not None:
+            found, note = try_calibrate(data)
+            moving = found is None
+            del found
+            release()
+    counts = replace(counts, session=None)  # the counter, before the table
+    release()
     with atomic_output(output) as tmp:
-        write_csv_of_counts(tmp, counts, cal)
+        if data is not None:
+            write_table(tmp, data.t, data_rows(data, cal), data.rate_hz, data.temp is not None,
+                        moving)
+        elif moving:
+            write_table(tmp, counts.t, counts_rows(counts, cal), counts.rate_hz,
+                        counts.temperature, True)
+        else:
+            write_csv_of_counts(tmp, counts, cal)
     console.print(f"[green]wrote[/] {escape(str(output))}")
-    return True, None
+    if note and moving and poses:
+        console.print(f"  note: no calibration section: {escape(note)}")
+    return True
 
 
 DEMO_MARKER = ".imucal-demo"

@@ -282,12 +282,13 @@ def write_columns(path: str | Path, cols: dict[str, np.ndarray], blank: bool = T
 
 def write_blocks(path: str | Path, names: Sequence[str], n: int,
                  fill: Callable[[int, int, np.ndarray], None], blank: bool = True,
-                 fixed: Sequence[str] = ("t",)) -> None:
+                 fixed: Sequence[str] = ("t",), block_rows: int = BLOCK_ROWS) -> None:
     """As :func:`write_columns`, with the values of rows s … e−1 put into ``block``
-    ((e − s) × len(names) float64) by ``fill(s, e, block)``: columns derived from others are
-    computed a block at a time instead of as whole-recording arrays."""
+    ((e − s) × len(names) float64) by ``fill(s, e, block)``, for consecutive blocks of
+    ``block_rows`` rows in order: columns derived from others are computed a block at a time
+    instead of as whole-recording arrays."""
     kinds = [FIXED6 if c in fixed else GENERAL9 for c in names]
-    rows = min(BLOCK_ROWS, max(n, 1))
+    rows = min(int(block_rows), max(n, 1))
     block = np.empty((rows, len(names)), np.float64)
     compiled = _kernel_pays(n)
     out = np.empty(rows * len(names) * _ROW_BYTES + rows, np.uint8) if compiled else None

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from imucal import mpu6050
-from imucal.algo.timebase import fit_timebase
+from imucal.algo.timebase import Timebase, fit_timebase
 from imucal.session.model import SensorConfig, Session, unwrap_counter
 from imucal.session.schema import ROS_IMU_TOPIC
 
@@ -122,11 +122,16 @@ def gaps_from_counter(counter: np.ndarray) -> np.ndarray:
     return np.stack([idx + 1, d[idx] - 1], axis=-1).astype(np.int64)
 
 
-def from_session(session: Session, name: str = "") -> ImuData:
-    """Convert raw counts to SI at the configured nominal sensitivities."""
+def from_session(session: Session, name: str = "", timebase: Timebase | None = None,
+                 gyro: bool = True) -> ImuData:
+    """Convert raw counts to SI at the configured nominal sensitivities. ``timebase``: the
+    session's :func:`fit_timebase`, when fitted already (the data's ``t`` is its ``t``).
+    ``gyro`` False: the gyro not decoded, a read-only N×3 view of one NaN in its place (no
+    memory), for a caller that reads the accelerometer alone (``report -o x.csv`` trying the
+    accelerometer's part of a calibration, issue 19 item 1)."""
     cfg = session.config
     counter = session.unwrapped_counter()
-    tb = fit_timebase(counter, session.device_time_us)
+    tb = fit_timebase(counter, session.device_time_us) if timebase is None else timebase
     rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
     notes = []
     if not tb.fitted and session.samples > 1:
@@ -175,7 +180,12 @@ def from_session(session: Session, name: str = "") -> ImuData:
     del counter  # everything that needs the counter is done: the samples are decoded without
     # it (and its temporaries) beside them, the load's peak (issue 19 item 5)
     raw = session.raw
-    accel, gyro, temp = sample_values(raw, cfg)
+    if gyro:
+        accel, gyro_values, temp = sample_values(raw, cfg)
+    else:
+        accel = raw[:, 0:3] * cfg.accel_scale  # = sample_values'
+        gyro_values = np.broadcast_to(np.float64(np.nan), (len(raw), 3))
+        temp = temperature_values(raw)
     temp_c: np.ndarray | None = temp
     if session.metadata.get("imucal.import", {}).get("temperature") == "none":
         temp_c = None  # imported from a log without temperature (imucal/logs/import_session.py)
@@ -186,7 +196,7 @@ def from_session(session: Session, name: str = "") -> ImuData:
     return ImuData(
         t=tb.t,
         accel=accel,
-        gyro=gyro,
+        gyro=gyro_values,
         temp=temp_c,
         rate_hz=float(rate),
         source=cfg.source,
@@ -214,8 +224,14 @@ def sample_values(raw: np.ndarray, cfg: SensorConfig
     every value is its own count's, so the rows of a block are the whole array's to the bit
     (``imucal export`` converts a block at a time)."""
     accel = raw[:, 0:3] * cfg.accel_scale
-    gyro = raw[:, 4:7] * cfg.gyro_scale
-    return accel, gyro, temperature_values(raw)
+    return accel, gyro_values(raw, cfg), temperature_values(raw)
+
+
+def gyro_values(raw: np.ndarray, cfg: SensorConfig) -> np.ndarray:
+    """The gyro (rad/s, N×3) of :func:`sample_values`, alone: what a caller of
+    ``from_session(…, gyro=False)`` decodes when it needs the gyro after all
+    (``dataclasses.replace(data, gyro=gyro_values(raw, cfg))`` is ``from_session``'s data)."""
+    return raw[:, 4:7] * cfg.gyro_scale
 
 
 def temperature_values(raw: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from imucal._memory import release
-from imucal.algo.timebase import fit_timebase
+from imucal.algo.timebase import Timebase, fit_timebase
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
 from imucal.io.imu_data import ImuData, from_session
@@ -145,6 +145,8 @@ class SessionCounts:
     """The sample rate :func:`from_session` gives (the time base's, else the configured)."""
     session: Session | None = None
     """The session itself, when asked to keep it (:func:`session_data`)."""
+    timebase: Timebase | None = None
+    """The time base ``t`` and ``rate_hz`` are of (:func:`session_data` fits it once)."""
 
 
 def load_session_counts(path: str | Path, selection: SourceSelection | None = None,
@@ -152,9 +154,9 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     """A session's t and raw counts (None when ``path`` is a flight log, a bag or a CSV: read
     those with :func:`load_imu`), refused as :func:`load_imu` refuses it. Its peak is the
     session's arrays and the time base's fit, 40-60 B per sample, not the 150 of loading it
-    whole (issue 19 item 1). ``keep_session``: the session kept beside them (its counter and
-    device times, 12 B per sample more), so that :func:`session_data` decodes it without reading
-    the file again (``report -o x.csv`` of a recording that turns out to move)."""
+    whole (issue 19 item 1). ``keep_session``: the session kept beside them (its counter, 4 B
+    per sample more), so that :func:`session_data` decodes it without reading the file again
+    (``report -o x.csv`` of a recording that turns out to move)."""
     path = Path(path)
     if _input_kind(path, selection or DEFAULT_SELECTION) != "session":
         return None
@@ -171,21 +173,23 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
 
         import numpy as np
 
-        kept = replace(session, log_time_ns=np.empty(0, np.uint64))
+        kept = replace(session, log_time_ns=np.empty(0, np.uint64),  # nor the device times
+                       device_time_us=np.empty(0, session.device_time_us.dtype))  # (fitted)
     del session  # its other arrays (the raw counter, the host's times) before the fit
     release()
     tb = fit_timebase(counter, device_time_us)
     rate = 1.0 / tb.period_s if tb.period_s and math.isfinite(tb.period_s) else config.rate_hz
-    return SessionCounts(tb.t, raw, config, temperature, found, float(rate), kept)
+    return SessionCounts(tb.t, raw, config, temperature, found, float(rate), kept, tb)
 
 
-def session_data(counts: SessionCounts) -> ImuData:
+def session_data(counts: SessionCounts, gyro: bool = True) -> ImuData:
     """The data :func:`load_imu_and_session` gives (``truth=False``) of the session
-    :func:`load_session_counts` kept (``keep_session``)."""
+    :func:`load_session_counts` kept (``keep_session``), its ``t`` the counts' own;
+    ``gyro`` False: without the gyro (:func:`imucal.io.imu_data.from_session`)."""
     session = counts.session
     if session is None:
         raise ValueError("load_session_counts(keep_session=True) keeps the session")
-    data = from_session(session)
+    data = from_session(session, timebase=counts.timebase, gyro=gyro)  # not a second fit
     data.notes.extend(counts.warnings)
     data.load_warnings.extend(counts.warnings)
     return data

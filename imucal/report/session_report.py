@@ -15,6 +15,7 @@ from imucal.report import builder
 from imucal.report.html_report import Report
 
 if TYPE_CHECKING:
+    from imucal.analysis.report_table import SampleRows
     from imucal.io.calibration_file import Calibration
     from imucal.io.load import SessionCounts
 
@@ -93,6 +94,35 @@ def write_csv_of_counts(path: str | Path, counts: SessionCounts,
             block[:, 7] = temp
 
     write_blocks(path, names, len(counts.t), fill, blank=False)
+
+
+TABLE_BLOCK_VALUES = 1 << 16
+"""Values per block of :func:`write_table`: the vectorised formatter's temporaries are ≈ 190 B
+per value (:mod:`imucal.io.csv_cells`), ≈ 12 MB a block, not the 47 MB of 16 384 rows of the 15
+columns of a table with attitude (issue 19 item 1)."""
+
+
+def write_table(path: str | Path, t: np.ndarray, rows: SampleRows, rate_hz: float,
+                temperature: bool, attitude: bool, block_rows: int | None = None) -> None:
+    """:func:`write_csv` of a session's table a block of rows at a time
+    (:func:`imucal.analysis.report_table.table_blocks`: the samples ``rows`` gives, and with
+    ``attitude`` fuse's default method's), the same bytes without the recording's attitude
+    or Euler arrays (issue 19 item 1). ``block_rows``: rows per block (by default those of
+    :data:`TABLE_BLOCK_VALUES` values)."""
+    from imucal.analysis.report_table import table_blocks, table_columns
+    from imucal.io.csv_format import write_blocks
+
+    names = table_columns(temperature, attitude)
+    block = max(1024, TABLE_BLOCK_VALUES // len(names)) if block_rows is None else \
+        int(block_rows)
+    blocks = table_blocks(t, rows, rate_hz, temperature, attitude, block)
+
+    def fill(s: int, e: int, out: np.ndarray) -> None:
+        s0, e0, values = next(blocks)
+        assert (s0, e0) == (s, e), ((s0, e0), (s, e))  # the same blocks, in order
+        out[:] = values
+
+    write_blocks(path, names, len(t), fill, blank=False, block_rows=block)
 
 
 def write_csv_reference(path: str | Path, c: ReportContent) -> None:

@@ -85,7 +85,23 @@ def complementary_masked(gyro, accel, t, gains: np.ndarray, max_dt: float | None
     return res[0], res[1]
 
 
-@njit(cache=True, nogil=True)
+def _continue_plain(y, w, acc, dt, k, out):
+    """:func:`_continue` as plain Python on the block's values as Python floats (what runs
+    under :func:`imucal._numba.plain_below`): the same operations in the same order, so the
+    compiled kernel's values to the bit, ≈ 0.15 µs a sample instead of numba's import and cache
+    load (≈ 70 MB and 0.5-1 s: ``report -o x.csv`` of a recording that moves, issue 19 item 1;
+    tests/test_memory.py)."""
+    km = 1.0 - k
+    vals = []
+    append = vals.append
+    for wi, ai, di in zip(w.tolist(), acc.tolist(), dt.tolist(), strict=True):
+        y = k * (y + wi * di) + km * ai
+        append(y)
+    out[:] = vals
+    return y
+
+
+@njit(cache=True, nogil=True, plain=_continue_plain)
 def _continue(y, w, acc, dt, k, out):
     """:func:`_masked`'s recursion at a constant gain, from ``y`` (the previous block's last
     angle) over a block; returns its last angle."""
@@ -98,25 +114,40 @@ def _continue(y, w, acc, dt, k, out):
 def complementary(gyro, accel, t, gain: float = 0.95, bias=None,
                   max_dt: float | None = None) -> np.ndarray:
     """The attitude quaternions (N×4) of :func:`complementary_angles` of ``gyro − bias``
-    (``bias``: 3 values, rad/s, or None), a block of :data:`quaternion.BLOCK` rows at a time:
-    the recursions carry their state from block to block, the yaw's running sum its total,
-    and every other value is its row's own, so the result is
+    (``bias``: 3 values, rad/s, or None), a block of :data:`quaternion.BLOCK` rows at a time
+    (:func:`complementary_blocks`): the result is
     ``from_euler(*complementary_angles(gyro − bias, …))`` to the bit with temporaries of a
     block instead of ≈ 80 B per sample (issue 19 item 5; tests/test_memory.py). ``max_dt``
     (s): the longest step integrated (:func:`step_cap`)."""
+    gyro = np.asarray(gyro)
+    out = np.empty((len(t), 4))
+    for s, e, q in complementary_blocks(t, lambda s, e: (gyro[s:e], accel[s:e]), gain, bias,
+                                        max_dt):
+        out[s:e] = q
+    return out
+
+
+def complementary_blocks(t, rows, gain: float = 0.95, bias=None, max_dt: float | None = None,
+                         block: int = quat.BLOCK):
+    """:func:`complementary` a block at a time: yields (s, e, the quaternions of rows s … e−1)
+    for consecutive blocks of ``block`` rows, ``rows(s, e)`` giving those rows' (gyro, accel)
+    (N×3 each): the recursions carry their state from block to block, the yaw's running sum
+    its total, and every other value is its row's own, so the blocks joined are
+    :func:`complementary`'s result to the bit whatever ``block`` is — nothing of the
+    recording's size beside ``t`` (``report -o x.csv`` of a recording that moves, from its
+    counts, issue 19 item 1)."""
     k = float(gain)
     if not 0.0 <= k <= 1.0:
         raise ValueError("gain must be within 0..1")
     t = np.asarray(t, float)
-    gyro = np.asarray(gyro)
     n = len(t)
     b = np.zeros(3) if bias is None else np.asarray(bias, float)
-    out = np.empty((n, 4))
     y = [0.0, 0.0]
     total = 0.0
     first = 0.0
-    for s in range(0, n, quat.BLOCK):
-        e = min(n, s + quat.BLOCK)
+    for s in range(0, n, block):
+        e = min(n, s + block)
+        gyro, accel = rows(s, e)
         dt = np.empty(e - s)
         if s == 0:  # = _dt(t)[s:e]
             dt[0] = t[1] - t[0] if n > 1 else 0.0
@@ -126,8 +157,8 @@ def complementary(gyro, accel, t, gain: float = 0.95, bias=None,
         if max_dt is not None:
             np.minimum(dt, max_dt, out=dt)
         angles = []
-        for c, acc in enumerate(tilt_angles(accel[s:e])):
-            w = gyro[s:e, c] - b[c]
+        for c, acc in enumerate(tilt_angles(accel)):
+            w = gyro[:, c] - b[c]
             a = np.empty(e - s)
             if s == 0:  # _masked's start: the accelerometer's angle
                 a[0] = y[c] = acc[0]
@@ -135,7 +166,7 @@ def complementary(gyro, accel, t, gain: float = 0.95, bias=None,
             else:
                 y[c] = _continue(y[c], w, acc, dt, k, a)
             angles.append(a)
-        w = gyro[s:e, 2] - b[2]
+        w = gyro[:, 2] - b[2]
         w *= dt
         if s == 0:
             first = w[0]  # gyro[0, 2]·dt[0]
@@ -144,8 +175,7 @@ def complementary(gyro, accel, t, gain: float = 0.95, bias=None,
         np.cumsum(w, out=w)
         total = w[-1]
         w -= first
-        out[s:e] = quat._from_euler(angles[0], angles[1], w)
-    return out
+        yield s, e, quat._from_euler(angles[0], angles[1], w)
 
 
 def equivalent_time_constant(gain: float, dt: float) -> float:

@@ -22,7 +22,14 @@ def _window(k, n, h, w):
     return a, b
 
 
-@njit(cache=True, nogil=True)
+def _steady_plain(x, w, thr, out):
+    """:func:`_steady` vectorised (what runs under :func:`imucal._numba.plain_below`): the
+    booleans of :func:`steady_samples_numpy`, the same as the kernel's."""
+    xa = np.asarray(x, float)
+    out[:] = _steady_columns(lambda j: xa[:, j], len(xa), w, thr)
+
+
+@njit(cache=True, nogil=True, plain=_steady_plain)
 def _steady(x, w, thr, out):
     """out[k]: the squared distance of x's row k from its window's mean is below thr². The
     window sums are differences of the prefix sums c[i] = x[0] + … + x[i−1], each formed by
@@ -52,7 +59,13 @@ def _steady(x, w, thr, out):
         out[k] = d < thr * thr
 
 
-@njit(cache=True, nogil=True)
+def _all_steady_plain(steady, w, out):
+    """:func:`_all_steady` vectorised (under :func:`imucal._numba.plain_below`): the booleans of
+    :func:`rest_from_steady_numpy`, the same as the kernel's."""
+    out[:] = _all_steady_counts(steady, w)
+
+
+@njit(cache=True, nogil=True, plain=_all_steady_plain)
 def _all_steady(steady, w, out):
     """out[k]: every sample of k's window is steady (counts by two running ends, as
     :func:`_steady`)."""
@@ -148,12 +161,21 @@ def steady_samples_numpy(x: np.ndarray | Callable[[int], np.ndarray], rate_hz: f
         xa = np.asarray(x, float)
         column = lambda j: xa[:, j]  # noqa: E731
     n = len(column(0))
+    if smooth_w:
+        def smoothed(j: int) -> np.ndarray:
+            return running_mean_nearest(column(j)[:, None], smooth_w)[:, 0]
+        return _steady_columns(smoothed, n, w, threshold)
+    return _steady_columns(column, n, w, threshold)
+
+
+def _steady_columns(column: Callable[[int], np.ndarray], n: int, w: int, threshold: float
+                    ) -> np.ndarray:
+    """:func:`_steady`'s booleans of the columns ``column(0 … 2)`` (``n`` float64 each) at
+    the window of ``w`` samples, vectorised."""
     d = np.zeros(n)
     c = np.zeros(n + 1)
     for j in range(3):
         col = column(j)
-        if smooth_w:
-            col = running_mean_nearest(col[:, None], smooth_w)[:, 0]
         np.cumsum(col, out=c[1:])
         for k0 in range(0, n, BLOCK_ROWS):
             k1 = min(n, k0 + BLOCK_ROWS)
@@ -168,7 +190,11 @@ def steady_samples_numpy(x: np.ndarray | Callable[[int], np.ndarray], rate_hz: f
 def rest_from_steady_numpy(steady: np.ndarray, rate_hz: float, window_s: float) -> np.ndarray:
     """:func:`rest_from_steady` vectorised (no numba): counts of steady samples by prefix
     sums (exact integers)."""
-    w = max(3, int(round(window_s * rate_hz)))
+    return _all_steady_counts(steady, max(3, int(round(window_s * rate_hz))))
+
+
+def _all_steady_counts(steady: np.ndarray, w: int) -> np.ndarray:
+    """:func:`_all_steady`'s booleans at the window of ``w`` samples, vectorised."""
     n = len(steady)
     c = np.zeros(n + 1, np.int64 if n >= 2**31 - 1 else np.int32)
     np.cumsum(steady, out=c[1:])
@@ -309,6 +335,13 @@ def steady_part(gyro: np.ndarray, accel: np.ndarray, a: int, b: int, m: int,
     return None
 
 
+def search_rows(n: int, rate_hz: float, search_s: float = 60.0) -> int:
+    """How many of ``n`` samples :func:`first_rest` looks at for a search of ``search_s``
+    (:func:`initial_bias`'s default): the rows a caller converting a block at a time gives it
+    (``report -o x.csv``, imucal/analysis/report_table.py)."""
+    return n if math.isinf(search_s) else min(n, max(3, int(round(search_s * rate_hz))))
+
+
 def first_rest(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                min_s: float = 1.0, search_s: float = 60.0, strict: bool = False,
                ) -> tuple[int, int] | None:
@@ -318,7 +351,7 @@ def first_rest(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     candidate), which a rate ramping through the period is not."""
     if not len(t) or not rate_hz > 0:
         return None
-    n = len(t) if math.isinf(search_s) else min(len(t), max(3, int(round(search_s * rate_hz))))
+    n = search_rows(len(t), rate_hz, search_s)
     rest = rest_mask(gyro[:n], accel[:n], rate_hz)
     d = np.diff(np.concatenate([[0], rest.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
