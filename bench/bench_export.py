@@ -9,10 +9,16 @@ as a real recording is (what bench/bench_memory.py measures by default): 64 B pe
 decoded. ``report -o x.csv`` of the real one is measured beside them (it analyses before it
 writes, so its time is given against the same pyarrow peer only as an indication).
 
+A recording that moves (``--no-moving`` leaves it out): a simulated flight of about the same
+samples, without its truth. Its ``report -o x.csv`` holds the attitude (fuse's default method,
+the calibration analyse tries deciding first); its peer is the same loader, the same analysis
+by the whole arrays (``analyse(table_only=True)``, what ``report`` ran before it went block by
+block) and ``pyarrow.csv.write_csv`` of the same 15 columns (``csv_columns``).
+
 Targets: imucal's time ≤ 1.3× the peer's, its peak ≤ 1.5× the decoded arrays (above the bare
 interpreter's own footprint), for both sessions, at 1 M and at 3.6 M samples.
 
-    python bench/bench_export.py [--samples N] [--repeat R] [--no-report]
+    python bench/bench_export.py [--samples N] [--repeat R] [--no-report] [--no-moving]
 Needs pyarrow (pip install '.[bench]').
 """
 
@@ -45,6 +51,19 @@ pc.write_csv(pa.table(cols), sys.argv[2])
 """
 
 
+PEER_MOVING = """
+import sys
+from pathlib import Path
+import pyarrow as pa, pyarrow.csv as pc
+from imucal.analysis.report_plan import analyse
+from imucal.commands.common import load_input
+from imucal.report.session_report import csv_columns
+d = load_input(Path(sys.argv[1]), truth=False)
+pc.write_csv(pa.table(csv_columns(analyse(d, table_only=True))), sys.argv[2])
+"""
+"""The moving recording's peer: the loader, the whole-array analysis, pyarrow's writer."""
+
+
 def run(cmd: list[str]) -> tuple[float, int]:
     """(wall s, peak RSS bytes) of one child process."""
     t0 = time.perf_counter()
@@ -70,6 +89,21 @@ def sessions(n: int) -> tuple[Path, Path]:
     return path, real
 
 
+def moving_session(n: int) -> Path:
+    """A simulated flight of about n samples at 1 kHz (the simulator drops a few), without
+    its truth."""
+    WORK.mkdir(exist_ok=True)
+    path = WORK / f"export_flight_{n}.mcap"
+    if not path.exists():
+        subprocess.run([sys.executable, "-m", "imucal", "simulate", "flight", "-o", str(path),
+                        "--rate", "1000", "--duration", str(n / 1000.0), "--seed", "1"],
+                       check=True, stdout=subprocess.DEVNULL)
+    real = path.with_name(path.stem + "_real.mcap")
+    if not real.exists():
+        subprocess.run([sys.executable, "-c", STRIP, str(path), str(real)], check=True)
+    return real
+
+
 def decoded_bytes(path: Path) -> tuple[int, int, int]:
     """(samples, bytes of t/accel/gyro/temp, bytes of the truth arrays) as the loader decodes
     them, in a child (this process stays small: a child's ru_maxrss starts from its parent's)."""
@@ -84,11 +118,17 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-report", action="store_true", help="leave out report -o x.csv")
+    ap.add_argument("--no-moving", action="store_true",
+                    help="leave out report -o x.csv of a recording that moves")
+    ap.add_argument("--moving-only", action="store_true",
+                    help="only report -o x.csv of the recording that moves, and its peer")
     a = ap.parse_args()
+    load_start = os.getloadavg()[0]
     sim, real = sessions(a.samples)
+    moving = None if a.no_moving else moving_session(a.samples)
     py = sys.executable
     outs = {"export": WORK / "ours.csv", "export real": WORK / "ours_real.csv",
-            "report real": WORK / "report_real.csv"}
+            "report real": WORK / "report_real.csv", "report moving": WORK / "moving.csv"}
     cases = {
         "export": [py, "-m", "imucal", "export", str(sim), "-o", str(outs["export"])],
         "pyarrow": [py, "-c", PEER, str(sim), str(WORK / "peer.csv")],
@@ -104,6 +144,13 @@ def main() -> None:
     }
     if a.no_report:
         del cases["report real"]
+    if moving is not None:
+        cases["report moving"] = [py, "-m", "imucal", "report", str(moving), "-o",
+                                  str(outs["report moving"])]
+        cases["pyarrow moving"] = [py, "-c", PEER_MOVING, str(moving),
+                                   str(WORK / "peer_moving.csv")]
+        if a.moving_only:
+            cases = {k: cases[k] for k in ("report moving", "pyarrow moving", "bare")}
     res: dict[str, list[tuple[float, int]]] = {k: [] for k in cases}
     for _ in range(a.repeat):
         for k, cmd in cases.items():
@@ -114,6 +161,8 @@ def main() -> None:
     n_real, base_real, _ = decoded_bytes(real)
     assert n_real == n, (n, n_real)
     dec = {"sim": base_b + truth_b, "real": base_real}
+    if moving is not None:
+        n_moving, dec["moving"], _ = decoded_bytes(moving)
     bare_t = min(w for w, _ in res["bare"])
     bare_m = min(m for _, m in res["bare"])
 
@@ -126,31 +175,38 @@ def main() -> None:
     print(f"{n} samples; decoded {dec['sim'] / 1e6:.0f} MB with the simulated truth, "
           f"{dec['real'] / 1e6:.0f} MB without (a real recording); best time / highest peak of "
           f"{a.repeat}, interleaved (absolute times on a loaded machine are indicative only; "
-          f"load average {os.getloadavg()[0]:.1f}); memory above a bare interpreter with "
+          f"load average {load_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end); "
+          "memory above a bare interpreter with "
           f"numpy ({bare_m / 1e6:.0f} MB, {bare_t:.2f} s)")
     rows = [("export", "sim"), ("pyarrow", "sim"), ("export real", "real"),
-            ("pyarrow real", "real"), ("report real", "real"), ("load only", "real")]
+            ("pyarrow real", "real"), ("report real", "real"), ("load only", "real"),
+            ("report moving", "moving"), ("pyarrow moving", "moving")]
+    if moving is not None:
+        print(f"  moving: a simulated flight of {n_moving} samples, decoded "
+              f"{dec['moving'] / 1e6:.0f} MB (no truth)")
     for k, s in rows:
         if k not in res:
             continue
         m = top(k)
-        print(f"  {k:12s} {best(k):6.2f} s   peak {m / 1e6:5.0f} MB = {(m - bare_m) / dec[s]:.2f}× "
+        print(f"  {k:14s} {best(k):6.2f} s   peak {m / 1e6:5.0f} MB = {(m - bare_m) / dec[s]:.2f}× "
               f"decoded ({'incl. truth' if s == 'sim' else 'no truth'})")
     for ours, peer, s in (("export", "pyarrow", "sim"), ("export real", "pyarrow real", "real"),
-                          ("report real", "pyarrow real", "real")):
+                          ("report real", "pyarrow real", "real"),
+                          ("report moving", "pyarrow moving", "moving")):
         if ours not in res:
             continue
         pairs = [o / p for (o, _), (p, _) in zip(res[ours], res[peer], strict=True)]
         mem = (top(ours) - bare_m) / dec[s]
-        target = "" if ours.startswith("report") else f" (target ≤ {TIME_TARGET})"
-        print(f"  {ours:12s} time / {peer}: best {best(ours) / best(peer):.2f}, per pair "
+        target = "" if ours == "report real" else f" (target ≤ {TIME_TARGET})"
+        print(f"  {ours:14s} time / {peer}: best {best(ours) / best(peer):.2f}, per pair "
               + ", ".join(f"{r:.2f}" for r in pairs) + target)
         above = (f"; above the load alone {(top(ours) - top('load only')) / dec[s]:+.2f}× "
                  "decoded" if s == "real" else "")
-        print(f"  {ours:12s} memory / decoded: {mem:.2f} (target ≤ {MEMORY_TARGET}); peak / "
+        print(f"  {ours:14s} memory / decoded: {mem:.2f} (target ≤ {MEMORY_TARGET}); peak / "
               f"{peer}'s {top(ours) / top(peer):.2f}{above}")
-    print(f"  size ours {outs['export'].stat().st_size / 1e6:.0f} MB, "
-          f"pyarrow {(WORK / 'peer.csv').stat().st_size / 1e6:.0f} MB")
+    if "export" in res:
+        print(f"  size ours {outs['export'].stat().st_size / 1e6:.0f} MB, "
+              f"pyarrow {(WORK / 'peer.csv').stat().st_size / 1e6:.0f} MB")
 
 
 if __name__ == "__main__":

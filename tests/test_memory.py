@@ -73,6 +73,62 @@ def test_variance_norm_in_blocks_equals_whole_arrays():
         x = rng.normal(size=(n, 3)) + 9.8
         for window in (11, 1001):
             assert np.array_equal(si.variance_norm(x, window), whole(x, window), equal_nan=True)
+    # blocks of centres smaller and larger than the window (the prefix sums carried on)
+    x = rng.normal(size=(20_011, 3)) * np.where(np.arange(20_011) % 3000 < 1500, 1.0, 5.0)[:, None]
+    for window in (11, 101, 1001):
+        for block in (1, 7, 100, 1000, 5000):
+            assert np.array_equal(si.variance_norm(x, window, block), whole(x, window),
+                                  equal_nan=True), (window, block)
+
+
+def test_still_start_in_blocks_equals_whole_arrays(monkeypatch):
+    """static_intervals.still_start a block at a time (no copy of the variance norm) is the
+    whole-array form's answer: the first centre above the factor, finite values only."""
+    from imucal.algo import static_intervals as si
+
+    def whole(vnorm, window, factor=4.0):
+        h = si._odd_window(window) // 2
+        v = vnorm[h:]
+        v = v[np.isfinite(v)]
+        if len(v) == 0:
+            return 0
+        ref = float(np.median(v[: si._odd_window(window)]))
+        above = np.flatnonzero(v > factor * ref)
+        return int(len(v) + 2 * h if len(above) == 0 else above[0] + h)
+
+    rng = np.random.default_rng(9)
+    for n in (0, 5, 20, 1000, 70_000):
+        for window in (11, 1001):
+            for trial in range(4):
+                move = rng.integers(0, max(n, 1))
+                x = rng.normal(size=(n, 3)) * np.where(np.arange(n) > move, 3.0, 1.0)[:, None]
+                v = si.variance_norm(x, window)
+                if trial == 1 and n:
+                    v[rng.integers(0, n, 50)] = np.nan  # NaNs inside (a NaN sample)
+                if trial == 2:
+                    v[:] = np.nan
+                for block in (7, 1 << 14):
+                    monkeypatch.setattr(si, "VARIANCE_BLOCK", block)
+                    assert si.still_start(v, window) == whole(v, window), (n, window, trial)
+
+
+def test_plain_twins_of_the_rest_kernels_equal_them():
+    """The rest detector's kernels and their vectorised twins (what runs under plain_below:
+    report -o x.csv of a recording that moves, without numba) give the same booleans."""
+    from imucal.algo.attitude import offline_bias as ob
+
+    rng = np.random.default_rng(2)
+    for n in (1, 2, 5, 300, 20_000):
+        x = np.cumsum(rng.normal(0, 0.02, (n, 3)), axis=0) + rng.normal(0, 0.05, (n, 3))
+        for w in (3, 150, 501):
+            a, b = np.zeros(n, bool), np.zeros(n, bool)
+            ob._steady.compiled()(x, w, 0.1, a)
+            ob._steady_plain(x, w, 0.1, b)
+            assert np.array_equal(a, b), (n, w)
+            c, d = np.zeros(n, bool), np.zeros(n, bool)
+            ob._all_steady.compiled()(a, w, c)
+            ob._all_steady_plain(a, w, d)
+            assert np.array_equal(c, d), (n, w)
 
 
 @pytest.mark.parametrize("n", [65536, 65537, 200_003])
@@ -163,6 +219,9 @@ def test_complementary_in_blocks_equals_whole_arrays(n):
         assert np.array_equal(complementary(g, a, t, k, bias=bias), want)
         if k == 0.95:
             assert np.array_equal(complementary(g - bias, a, t, k), want)
+    with plain_below(10**9):  # the recursion's plain twin (Python floats), as report's CSV
+        assert np.array_equal(complementary(g, a, t, 0.95, bias=bias),
+                              quat.from_euler(*complementary_angles(g - bias, a, t, 0.95)))
     if n <= 1000:
         from imucal.algo.attitude import complementary as cm
 

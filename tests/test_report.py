@@ -206,11 +206,11 @@ def test_report_carries_fuse_and_sweep_caveats(tmp_path):
 
 def test_still_table_from_counts_is_the_whole_analysis_table(tmp_path, sim_dir, monkeypatch,
                                                               flight_session):
-    """report -o x.csv of a still session is written a block at a time from its counts
-    (commands/report._still_table_of_counts, issue 19 item 1): the bytes of the table of the
-    whole analysis (analyse(table_only=True) of the loaded data), uncalibrated, with a
-    calibration, and with a temperature model applied per sample; a session that moves goes
-    the whole way (its attitude), and reads the file once."""
+    """report -o x.csv of a session is written a block at a time (commands/report.
+    _table_of_counts, issue 19 item 1): the bytes of the table of the whole analysis
+    (analyse(table_only=True) of the loaded data), uncalibrated, with a calibration, and with
+    a temperature model applied per sample — a still one from its counts (count tables), one
+    that moves with its attitude block by block (report_table.table_blocks)."""
     from conftest import make_session
 
     import imucal.report.session_report as sr
@@ -228,23 +228,89 @@ def test_still_table_from_counts_is_the_whole_analysis_table(tmp_path, sim_dir, 
             [1.01, 0.0, 0.0], [0.004, 0.99, 0.0], [-0.003, 0.002, 1.02]]},
         "gyro": {"bias": [0.01, -0.02, 0.03], "matrix": [
             [0.98, 0.01, -0.02], [0.005, 1.01, 0.0], [0.0, -0.01, 1.0]]}}))
-    streamed = []
+    streamed, moved = [], []
     monkeypatch.setattr(sr, "write_csv_of_counts",
                         lambda *a, _w=sr.write_csv_of_counts: streamed.append(1) or _w(*a))
+    monkeypatch.setattr(sr, "write_table",
+                        lambda *a, _w=sr.write_table: moved.append(a[5]) or _w(*a))
     for session, still in ((warm, True), (ROOT / "sample_logs" / "static.mcap", True),
                            (flight_session, False)):
         raw = load_imu(session)
         for c in (None, cal, tcal):
             out, expected = tmp_path / "r.csv", tmp_path / "whole.csv"
             out.unlink(missing_ok=True)
-            before = len(streamed)
+            before, before_moved = len(streamed), len(moved)
             run_here("report", session, "-o", out, *(["--calibration", c] if c else []))
             assert len(streamed) - before == int(still), (session, c)
+            assert moved[before_moved:] == ([] if still else [True]), (session, c)
             content = analyse(raw, calibration=read_calibration(c) if c else None,
                               table_only=True)
             assert bool(content.fused) == (not still)
             sr.write_csv(expected, content)
             assert out.read_bytes() == expected.read_bytes(), (session, c)
+
+
+@pytest.mark.parametrize("block,jit", [(7, ""), (1000, ""), (4369, ""), (613, "always")])
+def test_moving_table_in_blocks_equals_the_whole_analysis(tmp_path, flight_session, monkeypatch,
+                                                          block, jit):
+    """The table of a recording that moves, a block of rows at a time (report_table.
+    table_blocks: the complementary filter's state, the yaw's sum and its unwrap carried
+    from block to block, the rows converted and calibrated per block), is the whole-array
+    analysis' table (analyse(table_only=True), csv_columns) to the byte, with block edges
+    that fall in the middle of manoeuvres, from the counts and from the decoded arrays,
+    uncalibrated and calibrated; by the kernels' plain twins (no numba), and compiled
+    (IMUCAL_JIT=always)."""
+    import imucal.report.session_report as sr
+    from imucal.analysis.report_plan import analyse
+    from imucal.analysis.report_table import counts_rows, data_rows
+    from imucal.io.calibration_file import read_calibration
+    from imucal.io.load import load_session_counts, session_data
+
+    if jit:
+        monkeypatch.setenv("IMUCAL_JIT", jit)
+    cal_path = tmp_path / "c.json"
+    cal_path.write_text(json.dumps({
+        "format": "imucal-calibration/1", "model": "corrected = matrix @ (measured - bias)",
+        "gravity": 9.81, "accel": {"bias": [0.2, -0.3, 0.5], "matrix": [
+            [1.01, 0.0, 0.0], [0.004, 0.99, 0.0], [-0.003, 0.002, 1.02]]},
+        "gyro": {"bias": [0.01, -0.02, 0.03], "matrix": [
+            [0.98, 0.01, -0.02], [0.005, 1.01, 0.0], [0.0, -0.01, 1.0]]}}))
+    counts = load_session_counts(flight_session, keep_session=True)
+    assert counts is not None
+    raw = session_data(counts)
+    edges = np.arange(block, raw.n, block)
+    turning = np.linalg.norm(raw.gyro[edges], axis=1) > np.radians(20.0)
+    assert turning.sum() >= min(3, len(edges)) // 2, "block edges in the middle of manoeuvres"
+    for cal in (None, read_calibration(cal_path)):
+        whole = analyse(raw, calibration=cal, table_only=True)
+        assert whole.fused and whole.fused[0][0].method == "complementary"
+        expected = tmp_path / "whole.csv"
+        sr.write_csv(expected, whole)
+        for name, rows in (("counts", counts_rows(counts, cal)), ("data", data_rows(raw, cal))):
+            out = tmp_path / f"{name}.csv"
+            sr.write_table(out, raw.t, rows, raw.rate_hz, True, True, block_rows=block)
+            assert out.read_bytes() == expected.read_bytes(), (name, cal is not None)
+
+
+def test_accel_part_decides_as_the_whole_calibration(flight_session):
+    """report -o x.csv of a recording that moves tries the calibration analyse tries on the
+    accelerometer alone first (calibrate.accel_part_refusal, the gyro not decoded): a
+    recording it refuses there is refused with the same words by the whole calibration, and
+    one that passes there (poses) is the one the whole calibration decides on."""
+    from imucal.analysis.report_plan import try_calibrate, try_calibrate_accel
+    from imucal.io.load import load_session_counts, session_data
+
+    for path, refused in ((flight_session, True), (ROOT / "sample_logs" / "flight.mcap", True),
+                          (ROOT / "sample_logs" / "multi_position.mcap", False),
+                          (ROOT / "sample_logs" / "six_position.mcap", False)):
+        counts = load_session_counts(path, keep_session=True)
+        assert counts is not None
+        probe = session_data(counts, gyro=False)
+        assert np.isnan(probe.gyro).all() and probe.gyro.strides == (0, 0)  # nothing decoded
+        passed, why = try_calibrate_accel(probe)
+        found, note = try_calibrate(session_data(counts))
+        assert passed == (not refused) and (found is None) == refused, path
+        assert why == (note if refused else None), path
 
 
 def test_report_decides_still_as_drift_does(tmp_path):
