@@ -63,16 +63,31 @@ pc.write_csv(pa.table(csv_columns(analyse(d, table_only=True))), sys.argv[2])
 """
 """The moving recording's peer: the loader, the whole-array analysis, pyarrow's writer."""
 
+PEER_FUSE = """
+import sys
+from pathlib import Path
+import pyarrow as pa, pyarrow.csv as pc
+from imucal.analysis.fuse import fuse
+from imucal.analysis.report_plan import ReportContent
+from imucal.commands.common import load_input
+from imucal.report.session_report import csv_columns
+d = load_input(Path(sys.argv[1]), truth=False)
+c = ReportContent(data=d, raw=d, fused=[(fuse(d), None)])
+pc.write_csv(pa.table(csv_columns(c)), sys.argv[2])
+"""
+"""A lighter peer of the moving recording (indicative): the loader, fuse's default method
+alone (not the calibration analyse tries first) and pyarrow's writer of the same table."""
 
-def run(cmd: list[str]) -> tuple[float, int]:
-    """(wall s, peak RSS bytes) of one child process."""
+
+def run(cmd: list[str]) -> tuple[float, int, float]:
+    """(wall s, peak RSS bytes, CPU s: user + system) of one child process."""
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
     _, status, ru = os.wait4(p.pid, 0)
     wall = time.perf_counter() - t0
     if status != 0:
         raise SystemExit(f"failed: {' '.join(cmd)}")
-    return wall, ru.ru_maxrss * 1024
+    return wall, ru.ru_maxrss * 1024, ru.ru_utime + ru.ru_stime
 
 
 def sessions(n: int) -> tuple[Path, Path]:
@@ -149,9 +164,11 @@ def main() -> None:
                                   str(outs["report moving"])]
         cases["pyarrow moving"] = [py, "-c", PEER_MOVING, str(moving),
                                    str(WORK / "peer_moving.csv")]
+        cases["fuse+pyarrow"] = [py, "-c", PEER_FUSE, str(moving), str(WORK / "peer_fuse.csv")]
         if a.moving_only:
-            cases = {k: cases[k] for k in ("report moving", "pyarrow moving", "bare")}
-    res: dict[str, list[tuple[float, int]]] = {k: [] for k in cases}
+            cases = {k: cases[k] for k in ("report moving", "pyarrow moving", "fuse+pyarrow",
+                                           "bare")}
+    res: dict[str, list[tuple[float, int, float]]] = {k: [] for k in cases}
     for _ in range(a.repeat):
         for k, cmd in cases.items():
             if k in outs:
@@ -163,14 +180,17 @@ def main() -> None:
     dec = {"sim": base_b + truth_b, "real": base_real}
     if moving is not None:
         n_moving, dec["moving"], _ = decoded_bytes(moving)
-    bare_t = min(w for w, _ in res["bare"])
-    bare_m = min(m for _, m in res["bare"])
+    bare_t = min(w for w, _, _ in res["bare"])
+    bare_m = min(m for _, m, _ in res["bare"])
 
     def best(k: str) -> float:
-        return min(w for w, _ in res[k])
+        return min(w for w, _, _ in res[k])
+
+    def cpu(k: str) -> float:
+        return min(c for _, _, c in res[k])
 
     def top(k: str) -> int:
-        return max(m for _, m in res[k])
+        return max(m for _, m, _ in res[k])
 
     print(f"{n} samples; decoded {dec['sim'] / 1e6:.0f} MB with the simulated truth, "
           f"{dec['real'] / 1e6:.0f} MB without (a real recording); best time / highest peak of "
@@ -180,7 +200,8 @@ def main() -> None:
           f"numpy ({bare_m / 1e6:.0f} MB, {bare_t:.2f} s)")
     rows = [("export", "sim"), ("pyarrow", "sim"), ("export real", "real"),
             ("pyarrow real", "real"), ("report real", "real"), ("load only", "real"),
-            ("report moving", "moving"), ("pyarrow moving", "moving")]
+            ("report moving", "moving"), ("pyarrow moving", "moving"),
+            ("fuse+pyarrow", "moving")]
     if moving is not None:
         print(f"  moving: a simulated flight of {n_moving} samples, decoded "
               f"{dec['moving'] / 1e6:.0f} MB (no truth)")
@@ -192,14 +213,17 @@ def main() -> None:
               f"decoded ({'incl. truth' if s == 'sim' else 'no truth'})")
     for ours, peer, s in (("export", "pyarrow", "sim"), ("export real", "pyarrow real", "real"),
                           ("report real", "pyarrow real", "real"),
-                          ("report moving", "pyarrow moving", "moving")):
+                          ("report moving", "pyarrow moving", "moving"),
+                          ("report moving", "fuse+pyarrow", "moving")):
         if ours not in res:
             continue
-        pairs = [o / p for (o, _), (p, _) in zip(res[ours], res[peer], strict=True)]
+        pairs = [o / p for (o, _, _), (p, _, _) in zip(res[ours], res[peer], strict=True)]
         mem = (top(ours) - bare_m) / dec[s]
-        target = "" if ours == "report real" else f" (target ≤ {TIME_TARGET})"
+        target = "" if ours == "report real" or peer == "fuse+pyarrow" else \
+            f" (target ≤ {TIME_TARGET})"
         print(f"  {ours:14s} time / {peer}: best {best(ours) / best(peer):.2f}, per pair "
-              + ", ".join(f"{r:.2f}" for r in pairs) + target)
+              + ", ".join(f"{r:.2f}" for r in pairs) + target
+              + f"; CPU time {cpu(ours):.2f} / {cpu(peer):.2f} s = {cpu(ours) / cpu(peer):.2f}")
         above = (f"; above the load alone {(top(ours) - top('load only')) / dec[s]:+.2f}× "
                  "decoded" if s == "real" else "")
         print(f"  {ours:14s} memory / decoded: {mem:.2f} (target ≤ {MEMORY_TARGET}); peak / "

@@ -1,5 +1,6 @@
 """Peak memory benchmark (issue 19 item 5): the peak RSS of every analysis command (report, drift,
-calibrate, fuse, tempcal; export for item 1) on a 1 kHz session, each in a fresh process,
+calibrate, fuse, tempcal; export and report -o x.csv of a still and of a moving recording for
+item 1) on a 1 kHz session, each in a fresh process,
 against the bytes of the arrays the load decodes, measured on the loaded data: t, accel, gyro,
 temp (64 B per sample), and a simulated session's ground truth q and ω (56 B more).
 
@@ -52,12 +53,14 @@ def peak(cmd: list[str]) -> tuple[int, float]:
 
 
 def sessions(n: int, with_truth: bool) -> dict[str, Path]:
-    """Still (report, drift, fuse, export), poses (calibrate), warm-up (tempcal): n samples."""
+    """Still (report, drift, fuse, export), poses (calibrate), warm-up (tempcal), a flight
+    (report -o x.csv of a recording that moves): n samples."""
     WORK.mkdir(exist_ok=True)
     py = [sys.executable, "-m", "imucal", "simulate"]
     out = {"static": WORK / f"mem_static_{n}.mcap", "poses": WORK / f"mem_multi_{n}.mcap",
-           "warm": WORK / f"mem_warm_{n}.mcap"}
+           "warm": WORK / f"mem_warm_{n}.mcap", "flight": WORK / f"mem_flight_{n}.mcap"}
     args = {"static": ["static", "--duration", str(n / 1000.0), "--seed", "1"],
+            "flight": ["flight", "--duration", str(n / 1000.0), "--seed", "4"],
             # 26 poses with moves between them, held long enough to make n
             "poses": ["multi-position", "--poses", "26", "--samples-per-pose",
                       str(max(400, n // 30)), "--seed", "2"],
@@ -105,6 +108,8 @@ def main() -> None:
         return {
             "report": (s["static"], [*py, "report", st, "-o", out("mem_report.html")]),
             "report -o csv": (s["static"], [*py, "report", st, "-o", out("mem.csv")]),
+            "report -o csv moving": (s["flight"], [*py, "report", str(s["flight"]), "-o",
+                                                  out("mem.csv")]),
             "drift": (s["static"], [*py, "drift", st, "--json"]),
             "calibrate": (s["poses"], [*py, "calibrate", str(s["poses"]), "-o",
                                        out("mem_cal.json")]),
@@ -127,7 +132,7 @@ def main() -> None:
     names = [k for k in big if not a.only or k in a.only]
     print(f"peak RSS above a bare `import numpy` ({bare / 1e6:.0f} MB), one run each; "
           f"'decoded' is measured on the loaded arrays (target ≤ {TARGET:g}×)")
-    print(f"{'command':18s} {'samples':>9s} {'peak':>8s} {'B/sample':>9s} {'×dec+truth':>10s} "
+    print(f"{'command':20s} {'samples':>9s} {'peak':>8s} {'B/sample':>9s} {'×dec+truth':>10s} "
           f"{'×dec':>6s} | {'added B/s':>9s} {'×dec+truth':>10s} {'×dec':>6s} {'wall':>6s}")
     for name in names:
         res = []
@@ -143,7 +148,7 @@ def main() -> None:
         marginal = (m - m0) / (n - n0)
         # the whole process's peak, against what the load decodes (and the added bytes too)
         verdict = "ok" if max(per, marginal) <= TARGET * (dec + tru) else "OVER"
-        print(f"{name:18s} {n:9d} {m / 1e6:6.0f}MB {per:9.1f} {per / (dec + tru):10.2f} "
+        print(f"{name:20s} {n:9d} {m / 1e6:6.0f}MB {per:9.1f} {per / (dec + tru):10.2f} "
               f"{per / dec:6.2f} | {marginal:9.1f} {marginal / (dec + tru):10.2f} "
               f"{marginal / dec:6.2f} {wall:5.1f}s  {verdict} (target ≤ {TARGET:g}×)",
               flush=True)

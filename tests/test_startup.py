@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import ROOT
 
 FLIGHT = ROOT / "sample_logs" / "flight.mcap"
@@ -171,11 +172,31 @@ def test_export_without_numba(tmp_path):
     assert (tmp_path / "b.csv").read_bytes() == first.read_bytes()  # the CSV read back
 
 
-def test_report_csv_of_a_still_recording_without_numba_or_scipy(tmp_path):
+@pytest.mark.parametrize("kind", ["still", "moving"])
+def test_report_csv_without_numba_or_scipy(tmp_path, sim_dir, kind):
     """report -o x.csv of a still recording (its still detection and the calibration decision
     by numpy, analysis/fuse.quasi_static) loads neither numba, llvmlite nor scipy (issue 19
     item 1: ≈ 170 MB and ≈ 1 s of imports); its bytes are those of the compiled path's
-    (IMUCAL_JIT=always loads numba before the detection)."""
+    (IMUCAL_JIT=always loads numba before the detection). So does that of a recording that
+    moves, longer than fuse's plain rows (the calibration analyse tries, the attitude's rest
+    detection and recursion by their plain twins: report_table.table_blocks)."""
+    from conftest import make_session
+
+    if kind == "moving":
+        flight = make_session(sim_dir, "flight_1khz", scenario="flight", seed=3,
+                              rate_hz=1000.0, duration_s=30.0)
+        outs = []
+        for env, loads in (({}, "[]"), ({"IMUCAL_JIT": "always"}, None)):
+            out = tmp_path / f"m{len(outs)}.csv"
+            proc = subprocess.run([sys.executable, "-c", _IMPORTS_AFTER, "report", str(flight),
+                                   "-o", str(out)], capture_output=True, text=True,
+                                  timeout=300, check=True, env={**os.environ, **env})
+            last = proc.stderr.strip().splitlines()[-1]
+            assert last == loads if loads else "'numba'" in last, proc.stderr
+            outs.append(out.read_bytes())
+        assert outs[0] == outs[1] and outs[0].startswith(b"t,ax,ay,az,gx,gy,gz,temp,roll_deg")
+        assert len(outs[0].splitlines()) > 20_001  # beyond fuse's PLAIN_ROWS
+        return
     code = ("import sys, os\nif os.environ.get('IMUCAL_JIT'):\n    import numba\n"
             "from imucal.cli import main\nsys.argv = ['imucal', *sys.argv[1:]]\n"
             "try:\n    main()\nexcept SystemExit:\n    pass\n"
@@ -191,6 +212,14 @@ def test_report_csv_of_a_still_recording_without_numba_or_scipy(tmp_path):
         assert proc.stderr.strip().splitlines()[-1] == loads, proc.stderr
         outs.append(out.read_bytes())
     assert outs[0] == outs[1] and outs[0].startswith(b"t,ax,ay,az,gx,gy,gz")
+
+
+_IMPORTS_AFTER = ("import sys, os\nif os.environ.get('IMUCAL_JIT'):\n    import numba\n"
+                  "from imucal.cli import main\nsys.argv = ['imucal', *sys.argv[1:]]\n"
+                  "try:\n    main()\nexcept SystemExit:\n    pass\n"
+                  "print(sorted(m for m in ('numba', 'llvmlite', 'scipy', 'pandas') if m in "
+                  "sys.modules), file=sys.stderr)")
+"""A command run, then the heavy modules it loaded printed on stderr."""
 
 
 _WARMUP_COVERAGE = """

@@ -91,11 +91,12 @@ def _continue_plain(y, w, acc, dt, k, out):
     compiled kernel's values to the bit, ≈ 0.15 µs a sample instead of numba's import and cache
     load (≈ 70 MB and 0.5-1 s: ``report -o x.csv`` of a recording that moves, issue 19 item 1;
     tests/test_memory.py)."""
-    km = 1.0 - k
+    steps = (w * dt).tolist()  # each product as the kernel forms it, vectorised
+    pulls = ((1.0 - k) * acc).tolist()
     vals = []
     append = vals.append
-    for wi, ai, di in zip(w.tolist(), acc.tolist(), dt.tolist(), strict=True):
-        y = k * (y + wi * di) + km * ai
+    for u, v in zip(steps, pulls, strict=True):
+        y = k * (y + u) + v
         append(y)
     out[:] = vals
     return y
