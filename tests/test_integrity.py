@@ -311,12 +311,15 @@ def test_a_configuration_record_of_damaged_type_is_refused_or_read_by_its_checks
 
 
 # ----------------------------------------------------------------------- streams
-def _simulate(*args: str, stdout) -> subprocess.CompletedProcess:
+def _imucal(*args: str, stdout) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get(
         "PYTHONPATH", "")])}
-    return subprocess.run([sys.executable, "-m", "imucal", "simulate", "static", "--duration",
-                           "3", *args], stdout=stdout, stderr=subprocess.PIPE, env=env,
-                          timeout=300, cwd=ROOT / "tests")
+    return subprocess.run([sys.executable, "-m", "imucal", *args], stdout=stdout,
+                          stderr=subprocess.PIPE, env=env, timeout=300, cwd=ROOT / "tests")
+
+
+def _simulate(*args: str, stdout) -> subprocess.CompletedProcess:
+    return _imucal("simulate", "static", "--duration", "3", *args, stdout=stdout)
 
 
 def test_simulate_into_a_pipe_writes_the_same_session_as_into_a_file(tmp_path):
@@ -343,3 +346,14 @@ def test_simulate_to_a_terminal_is_refused_in_one_line(tmp_path):
         os.close(main)
     err = proc.stderr.decode().strip()
     assert proc.returncode == 2 and err.count("\n") == 0 and "is a terminal" in err, err
+
+
+def test_export_into_a_pipe_carries_the_csv_alone(tmp_path):
+    """The "wrote" line went to stdout after the CSV's last row."""
+    path = tmp_path / "a.csv"
+    assert _imucal("export", str(SAMPLES / "flight.mcap"), "-o", str(path),
+                   stdout=subprocess.PIPE).returncode == 0
+    piped = _imucal("export", str(SAMPLES / "flight.mcap"), "-o", "/dev/stdout",
+                    stdout=subprocess.PIPE)
+    assert piped.returncode == 0 and piped.stdout == path.read_bytes()
+    assert b"wrote /dev/stdout (5999 samples)" in piped.stderr

@@ -22,8 +22,8 @@ from imucal.commands.common import (
     ImuInstance,
     InputPath,
     LogTopic,
-    console,
     load_input,
+    status_console,
     warn,
 )
 from imucal.errors import ImucalError
@@ -82,7 +82,8 @@ def export_cmd(
             for note in counts.warnings:
                 warn(note)
             _export_session(output, counts.t, counts.raw, counts.config, counts.temperature)
-            console.print(f"[green]wrote[/] {escape(str(output))} ({len(counts.t)} samples)")
+            status_console(output).print(f"[green]wrote[/] {escape(str(output))} "
+                                         f"({len(counts.t)} samples)")
             return
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic, truth=reference is not None)
@@ -108,7 +109,7 @@ def export_cmd(
         with atomic_output(reference) as tmp:  # sensor → ENU (docs/conventions.md §3.2)
             write_reference_csv(tmp, data.t[ok], truth[ok])
         msg += f" and {escape(str(reference))} ({int(ok.sum())} reference attitudes)"
-    console.print(msg)
+    status_console(output, reference).print(msg)
 
 
 def _input_kind(data) -> str:
