@@ -36,6 +36,10 @@ Parquet's time). Sizes against the raw arrays: none 2.27×, lz4 1.52×, zstd-1 1
 sample, 0.47× on their own, outside the compressed chunks (docs/session-format.md, "Size"), so
 0.7× is out of reach. Writing: lz4 1.30 M samples/s (5.35 per CPU second), none 1.96 (8.8),
 zstd-1 0.77 (3.4).
+Finding T15, 3.6 M samples (1 h at 1 kHz, 186 MB; load average 7–11): the metadata checksums
+cost about 0.2 ms per load (CPU 0.150–0.162 s checked vs 0.153–0.163 s unchecked; median of 12
+interleaved rounds' wall ratios 0.999×); the data-section CRC 15.6 ms of CPU, 10 % of the load's
+CPU, which is why only info and repair check it.
 
     python bench/bench_store.py [--samples N] [--repeat R] [--rounds K] [--skip-mcap] [--levels 1,3]
 Needs pyarrow (pip install '.[bench]').
