@@ -387,17 +387,18 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
     g_in = g if b_rest is None else g - b_rest
     pieces = gap_pieces(t, step_cap(fs))
-    if len(pieces) == 1:
-        q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp)
+    if len(pieces) == 1:  # the bias at bias_rows only (48 B per sample; issue 19 item 5)
+        q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp,
+                              bias_rows=bias_rows)
     else:  # each gap-free piece alone: the rotation across a gap links nothing
         parts = [smooth(g_in[p], a[p], t[p], fs, settings, with_sigma=True,
                         temp=None if data.temp is None else data.temp[p]) for p in pieces]
         q, bq, sigma = (np.concatenate([part[i] for part in parts]) for i in range(3))
         notes.append(f"smoothed in {len(pieces)} pieces between the gaps longer than "
                      f"{step_cap(fs):g} s")
+        if bias_rows is not None:
+            bq, sigma = bq[bias_rows], sigma[bias_rows]
     del g_in
-    if bias_rows is not None:
-        bq, sigma = bq[bias_rows], sigma[bias_rows]
     return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
                                       _calibration_check(data, b_first), bias_rows=bias_rows),
                            data, b_rest, b_first is not None, rest_sigma)

@@ -47,6 +47,7 @@ posterior's, so it says that the axis is not known.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +55,7 @@ import numpy as np
 from imucal._numba import njit
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
-from imucal.algo.attitude.gyro_integration import strapdown
+from imucal.algo.attitude.gyro_integration import _strapdown, strapdown
 from imucal.errors import ImucalError
 
 
@@ -335,6 +336,75 @@ def _lowpass_i(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     return q_i, lp
 
 
+class BiasTrajectory:
+    """The drift smoother's bias and its σ as the node values they are interpolated from,
+    made into rows on demand (:meth:`rows`, :meth:`at`, :meth:`sigma_at`): the N×3 bias
+    and σ are not held while the smoother uses them (48 B per sample; issue 19 item 5). Every
+    row is computed with the operations, in the order, :func:`drift_bias` uses for the whole
+    arrays: the guess, each run's correction interpolated at the row's time, then the
+    temperature term; so the rows are its arrays' to the bit."""
+
+    def __init__(self, t: np.ndarray, guess: np.ndarray, d_temp: np.ndarray | None) -> None:
+        self.t = t
+        self.guess = guess
+        """The first linearisation (3, or N×3)."""
+        self.d_temp = d_temp
+        """ΔT (N) when the temperature coefficient is estimated, else None."""
+        self.tn: np.ndarray = np.zeros(0)
+        self.runs: list[np.ndarray] = []
+        """Each run's correction of c at the nodes (J×3)."""
+        self.k: np.ndarray | None = None
+        """The temperature coefficient found (3), once a run has found one."""
+        self.sigma_nodes: np.ndarray | None = None
+        """The last run's variance of c at the nodes (J×3)."""
+        self.sigma_k: np.ndarray | None = None
+        """The last run's variance of the temperature coefficient (3), with a temperature."""
+        self.scale = np.zeros((3, 3))
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def _bias(self, idx: slice | np.ndarray) -> np.ndarray:
+        tt = self.t[idx]
+        out = np.empty((len(tt), 3))
+        out[:] = self.guess if self.guess.ndim == 1 else self.guess[idx]
+        for run in self.runs:
+            for c in range(3):
+                out[:, c] += np.interp(tt, self.tn, run[:, c])
+        if self.k is not None and self.d_temp is not None:
+            dt = self.d_temp[idx]
+            for c in range(3):
+                out[:, c] += dt * self.k[c]
+        return out
+
+    def rows(self, a: int, z: int) -> np.ndarray:
+        """The bias at samples a … z−1 (rad/s)."""
+        return self._bias(slice(a, z))
+
+    def at(self, idx: np.ndarray) -> np.ndarray:
+        """The bias at the samples ``idx`` (rad/s)."""
+        return self._bias(np.asarray(idx))
+
+    def _sigma(self, idx: slice | np.ndarray) -> np.ndarray:
+        assert self.sigma_nodes is not None
+        tt = self.t[idx]
+        out = np.empty((len(tt), 3))
+        for c in range(3):
+            out[:, c] = np.interp(tt, self.tn, self.sigma_nodes[:, c])
+            if self.sigma_k is not None and self.d_temp is not None:
+                out[:, c] += self.d_temp[idx] ** 2 * self.sigma_k[c]
+        np.sqrt(out, out=out)
+        return out
+
+    def sigma_rows(self, a: int, z: int) -> np.ndarray:
+        """The bias' 1σ at samples a … z−1 (rad/s)."""
+        return self._sigma(slice(a, z))
+
+    def sigma_at(self, idx: np.ndarray) -> np.ndarray:
+        """The bias' 1σ at the samples ``idx`` (rad/s)."""
+        return self._sigma(np.asarray(idx))
+
+
 def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                b_guess: np.ndarray, rest: np.ndarray, leave_out: np.ndarray, tau_s: float,
                c_sigma0: np.ndarray, tempco_sigma: float,
@@ -346,16 +416,34 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     ``leave_out`` (N): samples whose accelerometer is not used (coordinated turns);
     ``tau_s``: the accelerometer's low-pass; ``c_sigma0`` (3): prior σ of the bias about the
     guess, rad/s; ``tempco_sigma``: prior σ of the temperature coefficient, rad/s/°C;
-    ``temp`` (N, °C): the sensor's temperature."""
+    ``temp`` (N, °C): the sensor's temperature. (:func:`drift_trajectory`'s rows, all of
+    them.)"""
+    n = len(t)
+    if n < 3:
+        b = np.array(np.broadcast_to(np.asarray(b_guess, float), (n, 3)))
+        return b, np.tile(np.asarray(c_sigma0, float), (n, 1)), np.zeros((3, 3))
+    tr = drift_trajectory(gyro, accel, t, rate_hz, b_guess, rest, leave_out, tau_s, c_sigma0,
+                          tempco_sigma, temp, s)
+    return tr.rows(0, n), tr.sigma_rows(0, n), tr.scale
+
+
+def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                     b_guess: np.ndarray, rest: np.ndarray, leave_out: np.ndarray,
+                     tau_s: float, c_sigma0: np.ndarray, tempco_sigma: float,
+                     temp: np.ndarray | None = None, s: DriftSmootherSettings = DEFAULT_DRIFT,
+                     whole: bool = False) -> BiasTrajectory:
+    """:func:`drift_bias` (N ≥ 3) as a :class:`BiasTrajectory`. Memory (issue 19 item 5):
+    each run integrates the rate, rotates and low-passes the accelerometer and sums the drift
+    a block of nodes at a time (:func:`_pass_blocks`), the rate and frame I made block by
+    block and not held: one N×3 (the low-passed direction) besides the inputs. ``whole``:
+    the whole-array version of each run (:func:`_pass_whole`, as it was), kept for the test
+    that they agree."""
     from scipy.ndimage import uniform_filter1d
 
     n = len(t)
-    b = np.array(np.broadcast_to(np.asarray(b_guess, float), (n, 3)))
     c_sigma0 = np.asarray(c_sigma0, float)
     rest = np.asarray(rest, bool)
     leave_out = np.asarray(leave_out, bool)
-    if n < 3:
-        return b, np.tile(c_sigma0, (n, 1)), np.zeros((3, 3))
     use_t = temp is not None and bool(np.all(np.isfinite(temp))) and tempco_sigma > 0 \
         and float(np.ptp(temp)) > 0
     if use_t:
@@ -409,18 +497,27 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     acc_var = 1.0 / np.maximum(cover, 0.5)
     # the linearisation: c's trajectory and the constants so far (each run estimates the
     # corrections to them, with the priors kept on the totals: the guess and zero)
-    c_lin = b.copy()
+    traj = BiasTrajectory(t, np.asarray(b_guess, float), d_temp if i_k is not None else None)
+    traj.tn = tn
     p_lin = np.zeros(n_p)
     scale = np.zeros((3, 3))
     sig_a = s.accel_sigma0_rad
     u_acc = np.ones(J)  # the nodes' Student-t weights (accel_dof), kept from run to run
-    # memory (issue 19 item 5): what is N-long is freed as soon as it is used, computed in
-    # place, and summed node block by node block; every sum adds in the order it did
+
+    def w_rows(a: int, z: int) -> np.ndarray:
+        """The rate with the bias and scale found: (gyro − b) − (gyro − b)·Sᵀ, rows a … z−1
+        (each row its own: the whole array's to the bit)."""
+        w = gyro[a:z] - traj.rows(a, z)
+        w -= np.einsum("nj,ij->ni", w, scale)  # not BLAS: its threads stall under load
+        return w
+
+    # memory (issue 19 item 5): what is N-long is made a block at a time, freed as soon as it
+    # is used, computed in place, and summed node block by node block; every sum adds in the
+    # order it did
     for _ in range(s.iterations):
-        w_b = gyro - b  # the rate with the bias and scale found: (gyro − b) − (gyro − b)·Sᵀ
-        del b
-        w_b -= np.einsum("nj,ij->ni", w_b, scale)  # not BLAS: its threads stall under load
-        q_i, u = _lowpass_i(w_b, accel, t, rate_hz, None, tau_s, ~clean)
+        u, sums = (_pass_whole if whole else _pass_blocks)(
+            w_rows, accel, t, rate_hz, tau_s, ~clean, d_temp if i_k is not None else None,
+            i_s is not None, nodes)
         v0 = u.mean(axis=0)
         v0 /= np.linalg.norm(v0)
         e1 = np.cross(v0, [1.0, 0.0, 0.0] if abs(v0[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -429,9 +526,7 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         h_theta = -ph @ _skew(v0)  # y = ph·(θ × v0) = −ph·[v0]×·θ
         y_acc = u[nodes] @ ph.T
         del u
-        # θ between nodes: ∫R_i dt·c, ∫R_i·ΔT dt·k, ∫R_i[:, i]·ω_j dt·S_ij
-        sums = _block_drift_sums(q_i, t, w_b, d_temp if i_k is not None else None,
-                                 i_s is not None, nodes)
+        # θ between nodes: ∫R_i dt·c, ∫R_i·ΔT dt·k, ∫R_i[:, i]·ω_j dt·S_ij (sums, above)
         mc = sums[:, 0]
         F = np.tile(np.eye(ns), (J - 1, 1, 1))
         F[:, 0:3, 3:6] = mc
@@ -456,14 +551,13 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         rest_meas: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         for jr in rest_nodes.tolist():
             sel = np.flatnonzero(rest[lo[jr]:hi[jr]]) + lo[jr]
-            g = w_b[sel]
+            g = w_rows(int(lo[jr]), int(hi[jr]))[sel - lo[jr]]
             H = np.zeros((3, ns))
             H[:, 3:6] = np.eye(3)
             if i_k is not None:
                 H[:, i_k:i_k + 3] = d_temp[sel].mean() * np.eye(3)
             rest_meas[jr] = (H, g.mean(axis=0), np.diag(_mean_variance(g, rate_hz,
                                                                       s.rest_block_s)))
-        del w_b, q_i
         h_acc = np.zeros((2, ns))
         h_acc[:, 0:3] = h_theta
         x0 = np.zeros(ns)
@@ -496,23 +590,108 @@ def drift_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
             for j in range(J):
                 xs[j, 3:6] += Ps[j, 3:6, 6:] @ np.linalg.solve(Ps[j, 6:, 6:], dp)
             p_lin = kept
-        for c in range(3):  # column by column: the same sums, no N×3 temporaries
-            c_lin[:, c] += np.interp(t, tn, xs[:, 3 + c])
-        b = c_lin.copy()
+        # c's trajectory: the node values, interpolated when rows are asked for (the same
+        # sums, column by column, no N×3)
+        traj.runs.append(xs[:, 3:6].copy())
         if i_k is not None:
-            for c in range(3):
-                b[:, c] += d_temp * p_lin[c]
+            traj.k = p_lin[0:3].copy()
         if i_s is not None:
             j_s = i_s - 6
             scale = p_lin[j_s:j_s + 9].reshape(3, 3)
     # the σ of the last run (the only one returned)
-    sigma = np.empty((n, 3))
-    for c in range(3):
-        sigma[:, c] = np.interp(t, tn, Ps[:, 3 + c, 3 + c])
-        if i_k is not None:
-            sigma[:, c] += d_temp ** 2 * np.diagonal(Ps[-1, 6:9, 6:9])[c]
-    np.sqrt(sigma, out=sigma)
-    return b, sigma, scale
+    traj.sigma_nodes = np.stack([Ps[:, 3 + c, 3 + c] for c in range(3)], axis=1)
+    if i_k is not None:
+        traj.sigma_k = np.diagonal(Ps[-1, 6:9, 6:9]).copy()
+    traj.scale = scale
+    return traj
+
+
+Rows = Callable[[int, int], np.ndarray]
+
+
+def _pass_whole(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float, tau_s: float,
+                leave_out: np.ndarray, d_temp: np.ndarray | None, scale: bool,
+                nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One run's accelerometer direction in frame I, low-passed (:func:`_lowpass_i`, N×3
+    column-major), and its drift sums (:func:`_block_drift_sums`), from the whole rate
+    ``w_rows(0, N)`` and frame I at once: the plain version of :func:`_pass_blocks`."""
+    w_b = w_rows(0, len(t))
+    q_i, u = _lowpass_i(w_b, accel, t, rate_hz, None, tau_s, leave_out)
+    return u, _block_drift_sums(q_i, t, w_b, d_temp, scale, nodes)
+
+
+def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                 tau_s: float, leave_out: np.ndarray, d_temp: np.ndarray | None, scale: bool,
+                 nodes: np.ndarray, block: int = 65536) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_pass_whole` a block of nodes at a time (:func:`_block_drift_sums`' blocks):
+    the rate (``w_rows``), frame I (the strapdown kernel from the attitude the block before
+    ended at), the rotated accelerometer and its drift sums made for the block, the
+    accelerometer low-passed forward as it goes (the filter's state carried, as
+    :func:`smoother._filtfilt_blocks` does), then backward in place: the same values to the
+    bit, with one N×3 (the result) instead of the rate, frame I and the rotated
+    accelerometer (80 B per sample; issue 19 item 5)."""
+    from scipy import signal
+
+    from imucal.algo.attitude.smoother import butter_sos
+
+    n = len(t)
+    if n <= 12:  # too short to filter (lowpass_two_way): as it was
+        return _pass_whole(w_rows, accel, t, rate_hz, tau_s, leave_out, d_temp, scale, nodes)
+    t = np.ascontiguousarray(t, float)
+    zero = bool(leave_out.any() and not leave_out.all())
+    sos = butter_sos(rate_hz, tau_s)
+    zi0 = signal.sosfilt_zi(sos)[:, :, None]
+    q_start = np.array([1.0, 0.0, 0.0, 0.0])
+    # the forward pass starts at the mean of the first n0 rotated rows (row-major)
+    m0 = min(n, max(1, int(math.ceil(tau_s * rate_hz))))
+    q0 = np.empty((m0, 4))
+    _strapdown(np.ascontiguousarray(w_rows(0, m0), float), t[:m0], q_start, q0)
+    x0 = kernels.rotate(q0, accel[:m0])
+    if zero:
+        x0[leave_out[:m0]] = 0.0
+    zi = zi0 * x0.mean(axis=0)
+    del q0, x0
+    n_w = 1 + (d_temp is not None) + 3 * scale
+    sums = np.empty((len(nodes) - 1, n_w, 3, 3))
+    nodes = np.asarray(nodes, np.int64)
+    out = np.empty((3, n)).T  # column-major, as the low-pass's output was
+    q_prev = q_start
+    j0, a = 0, 0
+    while a < n:
+        if j0 < len(nodes) - 1:
+            j1 = j0 + 1
+            while j1 < len(nodes) - 1 and nodes[j1 + 1] - nodes[j0] <= block:
+                j1 += 1
+            z = int(nodes[j1])
+        else:  # the last node's row
+            z = n
+        lo = max(a - 1, 0)  # from the last row of the block before
+        w = np.ascontiguousarray(w_rows(lo, z), float)
+        qb = np.empty((z - lo, 4))
+        _strapdown(w, t[lo:z], q_prev, qb)
+        q_prev = qb[-1].copy()
+        q, w = qb[a - lo:], w[a - lo:]
+        x = kernels.rotate(q, accel[a:z])
+        if zero:
+            x[leave_out[a:z]] = 0.0
+        out[a:z], zi = signal.sosfilt(sos, x, axis=0, zi=zi)
+        if j0 < len(nodes) - 1:
+            cols = [np.ones(z - a)] + ([d_temp[a:z]] if d_temp is not None else []) \
+                + ([w[:, 0], w[:, 1], w[:, 2]] if scale else [])
+            _drift_sums(q, np.ascontiguousarray(t[a + 1:z + 1] - t[a:z], float),
+                        np.ascontiguousarray(np.stack(cols, axis=1), float),
+                        nodes[j0:j1 + 1] - a, sums[j0:j1])
+            j0 = j1
+        a = z
+    zi = zi0 * out[-1]
+    for z in range(n, 0, -_BLOCK):  # backward, in place (smoother._filtfilt_blocks)
+        a = max(0, z - _BLOCK)
+        y, zi = signal.sosfilt(sos, out[a:z][::-1], axis=0, zi=zi)
+        out[a:z] = y[::-1]
+    for a in range(0, n, _BLOCK):  # the direction: _lowpass_i's norm, a block at a time
+        blk = out[a:a + _BLOCK]
+        blk /= np.maximum(np.linalg.norm(blk, axis=1, keepdims=True), 1e-12)
+    return out, sums
 
 
 def _block_drift_sums(q: np.ndarray, t: np.ndarray, w_b: np.ndarray,

@@ -11,6 +11,7 @@ is the plain version kept equal to it by a test.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -33,9 +34,11 @@ def _strapdown(gyr, t, q0, out):
 
 
 def strapdown(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
-              bias: np.ndarray | None = None) -> np.ndarray:
+              bias: np.ndarray | Callable[[int, int], np.ndarray] | None = None
+              ) -> np.ndarray:
     """Attitude (N×4) from integrating the rates ``gyro − bias`` (N×3, rad/s; ``bias``: 3
-    values or N×3, None: the gyro as it is) from ``q0``. With a bias the difference is formed
+    values or N×3, or a function of (a, z) giving its rows a … z−1; None: the gyro as it
+    is) from ``q0``. With a bias the difference is formed
     a block of :data:`quaternion.BLOCK` rows at a time, not as an N×3 copy (issue 19 item 5):
     each block starts from the attitude the one before ended at (the kernel writes its start
     unchanged), so the result is ``strapdown(gyro − bias, t, q0)`` to the bit."""
@@ -45,11 +48,14 @@ def strapdown(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
     if bias is None:
         _strapdown(np.ascontiguousarray(gyro, float), t, np.asarray(q0, float), out)
         return out
-    bias = np.asarray(bias, float)
+    rows = bias if callable(bias) else None
+    if rows is None:
+        bias = np.asarray(bias, float)
     q = np.asarray(q0, float)
     for s in range(0, n, quat.BLOCK):
         a, e = max(s - 1, 0), min(n, s + quat.BLOCK)  # from the last row of the block before
-        g = gyro[a:e] - (bias[a:e] if bias.ndim == 2 else bias)
+        g = gyro[a:e] - (rows(a, e) if rows is not None
+                         else bias[a:e] if bias.ndim == 2 else bias)
         _strapdown(np.ascontiguousarray(g, float), t[a:e], q, out[a:e])
         q = out[e - 1].copy()
     return out

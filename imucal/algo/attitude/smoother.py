@@ -41,7 +41,12 @@ import numpy as np
 
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
-from imucal.algo.attitude.drift_smoother import DEFAULT_DRIFT, DriftSmootherSettings, drift_bias
+from imucal.algo.attitude.drift_smoother import (
+    DEFAULT_DRIFT,
+    BiasTrajectory,
+    DriftSmootherSettings,
+    drift_trajectory,
+)
 from imucal.algo.attitude.gyro_integration import strapdown
 from imucal.algo.attitude.offline_bias import still_start
 from imucal.algo.attitude.quaternion_filter import (
@@ -97,19 +102,62 @@ def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return -g_next[::-1], np.ascontiguousarray((t[-1] - t)[::-1])
 
 
-def _reversed_rows(x: np.ndarray) -> Callable[[int, int], np.ndarray]:
+Rows = Callable[[int, int], np.ndarray]
+"""Rows a … z−1 of an N×3 array, made on demand."""
+
+
+def _reversed_rows(x: np.ndarray | Rows, n: int | None = None) -> Rows:
     """Rows a … z−1 of :func:`_reverse`'s gyro (``x`` N×3: −x[N−1], then −x[N−j] at row j),
-    made on demand for :func:`filter_blocks` instead of held (24 B per sample)."""
-    n = len(x)
+    made on demand for :func:`filter_blocks` instead of held (24 B per sample); ``x`` may be
+    a function of (a, z) giving its rows (``n`` its length)."""
+    if callable(x):
+        assert n is not None
+        get: Rows = x
+    else:
+        arr = x
+        n = len(arr)
+
+        def get(a: int, z: int) -> np.ndarray:
+            return arr[a:z]
+    m = n
 
     def rows(a: int, z: int) -> np.ndarray:
         out = np.empty((z - a, 3))
         lo = max(a, 1)
-        np.negative(x[n - z + 1:n - lo + 1][::-1], out=out[lo - a:])
+        if z > lo:
+            np.negative(get(m - z + 1, m - lo + 1)[::-1], out=out[lo - a:])
         if a == 0:
-            np.negative(x[n - 1], out=out[0])
+            np.negative(get(m - 1, m)[0], out=out[0])
         return out
     return rows
+
+
+class _BiasArrays:
+    """A bias and its σ held as arrays (N×3), with :class:`BiasTrajectory`'s row methods."""
+
+    def __init__(self, bias: np.ndarray, sigma: np.ndarray, scale: np.ndarray | None = None
+                 ) -> None:
+        self.bias, self.sigma = bias, sigma
+        self.scale = np.zeros((3, 3)) if scale is None else scale
+
+    def __len__(self) -> int:
+        return len(self.bias)
+
+    def rows(self, a: int, z: int) -> np.ndarray:
+        return self.bias[a:z]
+
+    def at(self, idx: np.ndarray) -> np.ndarray:
+        return self.bias[idx]
+
+    def sigma_rows(self, a: int, z: int) -> np.ndarray:
+        return self.sigma[a:z]
+
+    def sigma_at(self, idx: np.ndarray) -> np.ndarray:
+        return self.sigma[idx]
+
+
+BiasSource = BiasTrajectory | _BiasArrays
+""":func:`_offline_bias`'s bias: node values interpolated on demand, or arrays."""
 
 
 def _still_start_reversed(gyro: np.ndarray, accel: np.ndarray, rate_hz: float
@@ -129,31 +177,51 @@ def offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     pass): the drift smoother's (``s.drift``) or the forward and backward Kalman bias
     estimates combined by inverse variance."""
     bias, sigma, turns, _ = _offline_bias(gyro, accel, t, rate_hz, s, temp)
-    return bias, sigma, turns
+    src = _source(bias, sigma)
+    n = len(t)
+    return (np.array(src.rows(0, n)), np.array(src.sigma_rows(0, n)), turns)
+
+
+def _source(bias: np.ndarray | BiasTrajectory, sigma: np.ndarray | None) -> BiasSource:
+    """:func:`_offline_bias`'s bias and σ as a :data:`BiasSource`."""
+    if isinstance(bias, BiasTrajectory):
+        return bias
+    assert sigma is not None
+    return _BiasArrays(np.asarray(bias, float), np.asarray(sigma, float))
 
 
 def _offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                   s: SmootherSettings, temp: np.ndarray | None
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`offline_bias` and the gyro's scale error S (3×3) the drift smoother found."""
-    bias, sigma, turns, rest, b0 = _two_passes(gyro, accel, t, rate_hz, s, temp)
-    if s.drift is None or len(t) < 3:
+                  ) -> tuple[np.ndarray | BiasTrajectory, np.ndarray | None, np.ndarray,
+                             np.ndarray]:
+    """:func:`offline_bias` and the gyro's scale error S (3×3) the drift smoother found: the
+    bias and σ as arrays (N×3), or the drift smoother's as a :class:`BiasTrajectory` (σ
+    None: the trajectory's)."""
+    drift = s.drift is not None and len(t) >= 3
+    bias, sigma, turns, rest, b0 = _two_passes(gyro, accel, t, rate_hz, s, temp,
+                                               combine=not drift)
+    if not drift:
+        assert bias is not None and sigma is not None
         return bias, sigma, turns, np.zeros((3, 3))
+    assert s.drift is not None
     qs = s.bias
     guess = b0 if b0 is not None else np.median(bias, axis=0)
     del bias, sigma  # not held while the drift smoother runs (memory, issue 19 item 5)
-    b, sg, scale = drift_bias(gyro, accel, t, rate_hz, guess, rest, turns, s.tau_s,
-                       np.full(3, math.radians(qs.bias_sigma_init_dps)),
+    tr = drift_trajectory(gyro, accel, t, rate_hz, guess, rest, turns, s.tau_s,
+                          np.full(3, math.radians(qs.bias_sigma_init_dps)),
                           math.radians(qs.bias_tempco_dps_per_c), temp, s.drift)
-    return b, sg, turns, scale
+    return tr, None, turns, tr.scale
 
 
 def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
-                s: SmootherSettings, temp: np.ndarray | None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+                s: SmootherSettings, temp: np.ndarray | None, combine: bool = True
+                ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray,
+                           np.ndarray | None]:
     """The quaternion filter forward and backward: their bias estimates combined by inverse
     variance (N×3) and its 1σ (N×3), the turns (N), the rests of either pass (N), and the
-    still start's bias (3, None when the recording starts in motion).
+    still start's bias (3, None when the recording starts in motion). ``combine`` False:
+    the combination (and its σ) only when the recording starts in motion (None, None else:
+    the drift smoother then starts from the still start's bias; 48 B per sample).
 
     Memory (issue 19 item 5): both passes run a block at a time (:func:`filter_blocks`) and
     keep only what is used — not their attitudes; the backward pass's inputs are views or made
@@ -165,14 +233,20 @@ def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: flo
         return (np.zeros((n, 3)), np.full((n, 3), np.inf), np.zeros(n, bool),
                 np.zeros(n, bool), None)
     b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
-    f_bias, wf = np.empty((n, 3)), np.empty((n, 3))
+    combine = combine or b0 is None
+    f_bias = wf = None
+    if combine:
+        f_bias, wf = np.empty((n, 3)), np.empty((n, 3))
     f_rest, f_turn = np.empty(n, bool), np.empty(n, bool)
     for a, z, r in filter_blocks(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
                                  s0, temp=temp):
-        f_bias[a:z], wf[a:z], f_rest[a:z], f_turn[a:z] = r.bias, r.bias_sigma, r.rest, r.turning
-    np.square(wf, out=wf)
-    np.divide(1.0, wf, out=wf)
-    np.multiply(wf, f_bias, out=f_bias)
+        if f_bias is not None and wf is not None:
+            f_bias[a:z], wf[a:z] = r.bias, r.bias_sigma
+        f_rest[a:z], f_turn[a:z] = r.rest, r.turning
+    if f_bias is not None and wf is not None:
+        np.square(wf, out=wf)
+        np.divide(1.0, wf, out=wf)
+        np.multiply(wf, f_bias, out=f_bias)
     tr = np.ascontiguousarray((t[-1] - t)[::-1])
     ar = accel[::-1]
     b1, s1 = _still_start_reversed(gyro, accel, rate_hz) or (None, None)
@@ -185,6 +259,8 @@ def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: flo
                                  s.bias, b1, s1,
                                  temp=None if temp is None else np.asarray(temp)[::-1]):
         b_rest[a:z], b_turn[a:z] = r.rest, r.turning
+        if f_bias is None or wf is None:
+            continue
         if a == 0:
             last = (-r.bias[0], r.bias_sigma[0].copy())
         zz = min(z, n - 1)
@@ -192,8 +268,9 @@ def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: flo
             rows = slice(n - 1 - zz, n - 1 - a)
             _combine(f_bias[rows], wf[rows], np.negative(r.bias[:zz - a][::-1]),
                      r.bias_sigma[:zz - a][::-1].copy())
-    assert last is not None
-    _combine(f_bias[-1:], wf[-1:], last[0][None, :], last[1][None, :])
+    if f_bias is not None and wf is not None:
+        assert last is not None
+        _combine(f_bias[-1:], wf[-1:], last[0][None, :], last[1][None, :])
     turns = turn_mask(f_turn, t, s.bias) | turn_mask(b_turn, tr, s.bias)[::-1]
     rest = f_rest | b_rest[::-1]
     return f_bias, wf, turns, rest, b0
@@ -241,11 +318,17 @@ def lowpass_two_way(x: np.ndarray, rate_hz: float, tau_s: float,
     short."""
     if len(x) <= 12:
         return x
+    return _filtfilt_blocks(butter_sos(rate_hz, tau_s), x, max(1, int(math.ceil(tau_s * rate_hz))),
+                            out)
+
+
+def butter_sos(rate_hz: float, tau_s: float) -> np.ndarray:
+    """:func:`lowpass_two_way`'s filter: second-order Butterworth at √2/(2πτ) (at most 0.45
+    of the rate), as second-order sections."""
     from scipy import signal  # only when the smoother runs (issue 19 item 3)
 
     fc = math.sqrt(2.0) / (2.0 * math.pi * tau_s)
-    sos = signal.butter(2, min(fc, 0.45 * rate_hz), fs=rate_hz, output="sos")
-    return _filtfilt_blocks(sos, x, max(1, int(math.ceil(tau_s * rate_hz))), out)
+    return signal.butter(2, min(fc, 0.45 * rate_hz), fs=rate_hz, output="sos")
 
 
 def _filtfilt(sos: np.ndarray, x: np.ndarray, n0: int) -> np.ndarray:
@@ -327,12 +410,14 @@ def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
     return kernels.turn_vertical(qf, u)
 
 
-def forward_backward_vertical(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
+def forward_backward_vertical(gyro, accel, t, rate_hz, bias: np.ndarray | Rows,
+                              tau_s: float) -> np.ndarray:
     """``up_in_sensor(forward_backward(…))`` (N×3), both passes a block at a time
     (:func:`filter_blocks`, their inputs views or made a block at a time): the backward pass
     kept only as its vertical, the forward pass's blocks blended with it and turned at once —
     every value is its row's own, so these are forward_backward's to the bit with one N×3
-    array instead of the two passes' attitudes and reversed inputs (issue 19 item 5)."""
+    array instead of the two passes' attitudes and reversed inputs (issue 19 item 5).
+    ``bias``: N×3, or a function of (a, z) giving its rows."""
     n = len(t)
     qs = QuaternionFilterSettings(tau_s=tau_s)
     ar = accel[::-1]
@@ -340,7 +425,7 @@ def forward_backward_vertical(gyro, accel, t, rate_hz, bias, tau_s: float) -> np
     up = np.empty((n, 3))
     tr = np.ascontiguousarray((t[-1] - t)[::-1])
     for a, z, r in filter_blocks(_reversed_rows(gyro), ar, tr, initial_attitude(ar, rate_hz),
-                                 qs, bias=_reversed_rows(bias)):
+                                 qs, bias=_reversed_rows(bias, n)):
         up[n - z:n - a] = kernels.up_in_sensor(r.q)[::-1]  # reversed row j is sample N−1−j
     del tr
     wb = pass_weights(t, still_start(gyro, accel, rate_hz) is not None, still_last, tau_s)
@@ -351,9 +436,23 @@ def forward_backward_vertical(gyro, accel, t, rate_hz, bias, tau_s: float) -> np
     return up
 
 
+def bias_power(sigma_rows: Rows, n: int) -> float | None:
+    """The mean of |σ|² over the rows whose σ is finite (:func:`blend_weight`'s bias error;
+    0 without a finite σ), from ``sigma_rows(a, z)`` a block at a time: each row's |σ|² its
+    own, their mean over the one array of them, as the whole array gave it."""
+    parts, finite = [], False
+    for a in range(0, n, quat.BLOCK):
+        blk = sigma_rows(a, min(n, a + quat.BLOCK))
+        fin = np.isfinite(blk)
+        finite = finite or bool(fin.any())
+        parts.append(np.sum(np.square(blk[fin.all(axis=1)]), axis=1))
+    return float(np.mean(np.concatenate(parts))) if finite else 0.0
+
+
 def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
-                 bias: np.ndarray, tau_s: float, gyro_scale_sigma: float,
-                 bias_sigma: np.ndarray | None = None, bias_time_s: float = 100.0) -> float:
+                 bias: np.ndarray | Rows, tau_s: float, gyro_scale_sigma: float,
+                 bias_sigma: np.ndarray | None = None, bias_time_s: float = 100.0,
+                 bias_sq: float | None = None) -> float:
     """The weight w of the forward–backward estimate that minimises the expected tilt error.
 
     In frame I both estimates are linear filters of the accelerometer's direction x (its two
@@ -370,12 +469,15 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     drift a wrong bias added) (a sensor that turns a lot drifts in frame I by its scale
     error; one that translates little gains from the forward-backward estimate's steeper
     rejection of linear acceleration near ω_c, one that turns loses by its slower rejection
-    of the drift below it)."""
+    of the drift below it). ``bias``: N×3 (or 3), or a function of (a, z) giving its rows;
+    the bias error from ``bias_sigma`` (N×3), or ``bias_sq`` (its :func:`bias_power`)."""
     from scipy import signal
 
     n = len(t)
     if n < 64 or tau_s <= 0:
         return 0.0
+    if bias_sigma is not None:
+        bias_sq = bias_power(lambda a, z: bias_sigma[a:z], len(bias_sigma))
     q_i = strapdown(gyro, t, np.array([1.0, 0.0, 0.0, 0.0]), bias=bias)  # no N×3 gyro − bias
     a_i = kernels.rotate(q_i, accel)
     # in a_i's memory (rotate's output, C-contiguous, the quotient's layout): issue 19 item 5
@@ -404,8 +506,9 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     w_i = np.empty((n, 3))  # the rate in frame I, a block at a time; about its vertical m
     for a in range(0, n, quat.BLOCK):
         rows = slice(a, a + quat.BLOCK)
-        w_i[rows] = kernels.rotate(q_i[rows], gyro[rows] - (bias[rows] if np.ndim(bias) == 2
-                                                             else bias))
+        w_i[rows] = kernels.rotate(q_i[rows], gyro[rows] - (
+            bias(a, min(n, a + quat.BLOCK)) if callable(bias)
+            else bias[rows] if np.ndim(bias) == 2 else bias))
     del q_i
     p_m = np.einsum("nj,j->n", w_i, m)
     w_h = w_i  # less its part about the vertical m, in place: it turns frame I, no tilt
@@ -416,9 +519,8 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     w = 2.0 * math.pi * f[1:]
     sx = px[1:].sum(axis=1)
     sv = gyro_scale_sigma ** 2 * pg[1:].sum(axis=1) / w ** 2
-    if bias_sigma is not None:  # the bias error, Gauss–Markov over bias_time_s, integrated
-        sb2 = float(np.mean(np.sum(np.square(bias_sigma[np.isfinite(bias_sigma).all(axis=1)]),
-                                   axis=1))) if np.isfinite(bias_sigma).any() else 0.0
+    if bias_sq is not None:  # the bias error, Gauss–Markov over bias_time_s, integrated
+        sb2 = bias_sq
         sv = sv + 2.0 * sb2 * bias_time_s / (1.0 + (w * bias_time_s) ** 2) / w ** 2 / (2 * math.pi)
     om2 = (w * tau_s / math.sqrt(2.0)) ** 2  # Ω², ω_c = √2/τ
     d = (1.0 + om2 ** 2) ** 2
@@ -445,29 +547,40 @@ def _decimate(x: np.ndarray, r: int, passes: int = 4) -> np.ndarray:
 
 def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
            settings: SmootherSettings = DEFAULT_SMOOTHER,
-           with_sigma: bool = False, temp: np.ndarray | None = None):
+           with_sigma: bool = False, temp: np.ndarray | None = None,
+           bias_rows: np.ndarray | None = None):
     """Offline attitude (N×4) and the gyro bias trajectory used (N×3, rad/s); with
     ``with_sigma`` also the bias' 1σ (N×3, rad/s). ``temp`` (N, °C): the sensor's
-    temperature (its changes open the bias estimate)."""
+    temperature (its changes open the bias estimate). ``bias_rows`` (sample indices): the
+    bias and σ at those rows only (the same values). Memory (issue 19 item 5): the drift
+    smoother's bias and σ are made from its node values where they are used, a block at a
+    time (:class:`BiasTrajectory`), not held as N×3 arrays."""
     gyro = np.asarray(gyro, float)
     accel = np.asarray(accel, float)
     t = np.asarray(t, float)
-    bias, sigma, turns, scale = _offline_bias(gyro, accel, t, rate_hz, settings, temp)
+    n = len(t)
+    b_out, s_out, turns, scale = _offline_bias(gyro, accel, t, rate_hz, settings, temp)
+    src = _source(b_out, s_out)
+    del b_out, s_out
     w = settings.weight_fb
     if w is None:
         w = min(settings.weight_fb_max, blend_weight(
-            gyro, accel, t, rate_hz, bias, settings.tau_s, settings.gyro_scale_sigma, sigma,
-            settings.bias.bias_forgetting_s))
+            gyro, accel, t, rate_hz, src.rows, settings.tau_s, settings.gyro_scale_sigma,
+            None, settings.bias.bias_forgetting_s, bias_sq=bias_power(src.sigma_rows, n)))
     # the forward–backward estimate's vertical before the zero-phase attitude, which is
     # then not held while the filter runs both ways (memory, issue 19 item 5)
     up_fb = None
     if w > 0:
-        up_fb = forward_backward_vertical(gyro, accel, t, rate_hz, bias, settings.tau_s)
-    q = zero_phase(gyro, accel, t, rate_hz, bias, settings.tau_s, turns)
+        up_fb = forward_backward_vertical(gyro, accel, t, rate_hz, src.rows, settings.tau_s)
+    q = zero_phase(gyro, accel, t, rate_hz, src.rows, settings.tau_s, turns)
     if up_fb is not None:  # into q a block of rows at a time (every row its own)
         for a in range(0, len(q), quat.BLOCK):
             rows = slice(a, a + quat.BLOCK)
             q[rows] = kernels.turn_vertical(q[rows], _unit_mean(kernels.up_in_sensor(q[rows]),
                                                                 up_fb[rows], w))
         del up_fb
+    if bias_rows is not None:
+        bias, sigma = src.at(bias_rows), src.sigma_at(bias_rows)
+    else:
+        bias, sigma = np.array(src.rows(0, n)), np.array(src.sigma_rows(0, n))
     return (q, bias, sigma) if with_sigma else (q, bias)
