@@ -11,7 +11,7 @@ is the plain version kept equal to it by a test.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -59,6 +59,33 @@ def strapdown(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
         _strapdown(np.ascontiguousarray(g, float), t[a:e], q, out[a:e])
         q = out[e - 1].copy()
     return out
+
+
+def strapdown_blocks(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
+                     bias: np.ndarray | Callable[[int, int], np.ndarray] | None = None,
+                     block: int = quat.BLOCK) -> Iterator[tuple[int, int, np.ndarray]]:
+    """:func:`strapdown` a block of ``block`` rows at a time: yields (s, e, the attitude's rows
+    s … e−1), each block from the attitude the one before ended at, so the rows are the
+    whole integration's to the bit; the yielded array is reused by the next block (copy what
+    is kept). For a caller that uses each row once: no N×4 (issue 19 item 5)."""
+    n = len(t)
+    t = np.ascontiguousarray(t, float)
+    rows = bias if callable(bias) else None
+    arr = None if rows is not None or bias is None else np.asarray(bias, float)
+    q = np.asarray(q0, float)
+    buf = np.empty((min(n, block + 1), 4))
+    for s in range(0, n, block):
+        a, e = max(s - 1, 0), min(n, s + block)  # from the last row of the block before
+        if rows is not None:
+            g = gyro[a:e] - rows(a, e)
+        elif arr is not None:
+            g = gyro[a:e] - (arr[a:e] if arr.ndim == 2 else arr)
+        else:
+            g = gyro[a:e]
+        out = buf[:e - a]
+        _strapdown(np.ascontiguousarray(g, float), t[a:e], q, out)
+        q = out[-1].copy()
+        yield s, e, out[s - a:]
 
 
 def strapdown_reference(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray) -> np.ndarray:

@@ -47,7 +47,7 @@ from imucal.algo.attitude.drift_smoother import (
     DriftSmootherSettings,
     drift_trajectory,
 )
-from imucal.algo.attitude.gyro_integration import strapdown
+from imucal.algo.attitude.gyro_integration import strapdown, strapdown_blocks
 from imucal.algo.attitude.offline_bias import still_start
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
@@ -290,12 +290,67 @@ def _combine(f: np.ndarray, wf: np.ndarray, bb: np.ndarray, wb: np.ndarray) -> N
 
 
 def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
-               leave_out: np.ndarray | None = None) -> np.ndarray:
+               leave_out: np.ndarray | None = None, up: np.ndarray | None = None,
+               w: float = 0.0) -> np.ndarray:
     """The zero-phase estimate (module docstring); needs regular sampling for the filter.
     ``leave_out`` (N): samples whose accelerometer is replaced, in frame I, by the
-    interpolation between its neighbours (coordinated turns). Memory (issue 19 item 5): the
-    low-pass in the rotated accelerometer's memory, the vertical turned into frame I's a
-    block of rows at a time (every row its own: the same values)."""
+    interpolation between its neighbours (coordinated turns). ``bias``: 3, N×3, or a
+    function of (a, z) giving its rows. ``up`` (N×3, overwritten): a vertical to blend in
+    with weight ``w`` (:func:`smooth`'s forward–backward one), row by row.
+
+    Memory (issue 19 item 5): frame I is integrated a block at a time (twice: for the
+    rotated accelerometer, then to turn its vertical), the rotated accelerometer low-passed
+    forward as it is made and backward in place, in the first three columns of the result,
+    whose rows are then written a block at a time: one N×4 (the result) instead of frame I,
+    the rotated accelerometer and the result (every value its row's own, the filter's state
+    carried: :func:`zero_phase_whole`'s values to the bit)."""
+    n = len(t)
+    t = np.ascontiguousarray(t, float)
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    q = np.empty((n, 4))
+    lp = q[:, :3]
+    interp = leave_out is not None and bool(leave_out.any()) and not bool(leave_out.all())
+    if interp or n <= 12:
+        a_i = np.empty((n, 3))
+        for s, e, qb in strapdown_blocks(gyro, t, q0, bias):
+            a_i[s:e] = kernels.rotate(qb, accel[s:e])
+        if interp:
+            assert leave_out is not None
+            keep = ~leave_out
+            tk = t[keep]
+            for c in range(3):
+                lp[:, c] = np.interp(t, tk, a_i[keep, c])
+            del keep, tk
+        else:
+            lp[:] = a_i
+        del a_i
+        lowpass_two_way(lp, rate_hz, tau_s, out=lp)
+    else:
+        from scipy import signal
+
+        sos = butter_sos(rate_hz, tau_s)
+        n0 = max(1, int(math.ceil(tau_s * rate_hz)))
+        m0 = min(n, n0)  # the start: the mean of the first n0 rows, row-major
+        x0 = np.concatenate([kernels.rotate(qb, accel[s:e]) for s, e, qb
+                             in strapdown_blocks(gyro[:m0], t[:m0], q0, bias)])
+        zi0 = signal.sosfilt_zi(sos)[:, :, None]
+        zi = zi0 * x0.mean(axis=0)
+        del x0
+        for s, e, qb in strapdown_blocks(gyro, t, q0, bias):
+            lp[s:e], zi = signal.sosfilt(sos, kernels.rotate(qb, accel[s:e]), axis=0, zi=zi)
+        _backward_pass(sos, zi0, lp)
+    for s, e, qb in strapdown_blocks(gyro, t, q0, bias):
+        q[s:e] = kernels.align_vertical(qb, np.array(lp[s:e]))
+        if up is not None:
+            q[s:e] = kernels.turn_vertical(q[s:e], _unit_mean(kernels.up_in_sensor(q[s:e]),
+                                                              up[s:e], w))
+    return q
+
+
+def zero_phase_whole(gyro, accel, t, rate_hz, bias, tau_s: float,
+                     leave_out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`zero_phase` from frame I (N×4) and the rotated accelerometer (N×3) held whole:
+    its plain version, kept for the test that they agree."""
     q_i = strapdown(gyro, t, np.array([1.0, 0.0, 0.0, 0.0]), bias=bias)  # no N×3 gyro − bias
     a_i = kernels.rotate(q_i, accel)
     if leave_out is not None and leave_out.any() and not leave_out.all():
@@ -363,29 +418,40 @@ def _filtfilt_blocks(sos: np.ndarray, x: np.ndarray, n0: int, out: np.ndarray | 
     for a in range(0, n, block):
         y, zi = signal.sosfilt(sos, x[a:a + block], axis=0, zi=zi)
         out[a:a + block] = y
-    zi = zi0 * out[-1]
-    for z in range(n, 0, -block):
-        a = max(0, z - block)
-        y, zi = signal.sosfilt(sos, out[a:z][::-1], axis=0, zi=zi)
-        out[a:z] = y[::-1]
+    _backward_pass(sos, zi0, out, block)
     return out
 
 
-def pass_weights(t: np.ndarray, still_first: bool, still_last: bool, tau_s: float
-                 ) -> np.ndarray:
+def _backward_pass(sos: np.ndarray, zi0: np.ndarray, out: np.ndarray, block: int = 1 << 16
+                   ) -> None:
+    """:func:`_filtfilt_blocks`' backward pass over ``out`` (the forward pass's output), in
+    place, a block at a time from the last, steady at its last row."""
+    from scipy import signal
+
+    zi = zi0 * out[-1]
+    for z in range(len(out), 0, -block):
+        a = max(0, z - block)
+        y, zi = signal.sosfilt(sos, out[a:z][::-1], axis=0, zi=zi)
+        out[a:z] = y[::-1]
+
+
+def pass_weights(t: np.ndarray, still_first: bool, still_last: bool, tau_s: float,
+                 a: int = 0, z: int | None = None) -> np.ndarray:
     """The backward pass's weight against the forward one at every sample (N), by inverse
     variance: a pass that starts from an alignment at rest is as good from its first sample
     on; one that starts in motion (its first attitude from an accelerometer that carries the
     motion) has an error that its low-pass forgets as exp(−t/τ) (the Butterworth's envelope),
     so its variance is taken as σ²·(1 + R·exp(−2t/τ)) with R = 10⁴ (its start 100× worse
-    than a converged pass), against σ² for a converged one."""
+    than a converged pass), against σ² for a converged one. ``a``, ``z``: those samples'
+    weights only (every one its own)."""
     def var(ts: np.ndarray, still: bool) -> np.ndarray:
         if still:
             return np.ones_like(ts, dtype=float)
         return 1.0 + 1e4 * np.exp(-2.0 * np.maximum(ts, 0.0) / tau_s)
 
-    vf, vb = var(t - t[0], still_first), var(t[-1] - t, still_last)
-    return np.broadcast_to(vf / (vf + vb), t.shape).astype(float)
+    tt = t[a:z]
+    vf, vb = var(tt - t[0], still_first), var(t[-1] - tt, still_last)
+    return np.broadcast_to(vf / (vf + vb), tt.shape).astype(float)
 
 
 def forward_backward(gyro, accel, t, rate_hz, bias, tau_s: float) -> np.ndarray:
@@ -428,10 +494,11 @@ def forward_backward_vertical(gyro, accel, t, rate_hz, bias: np.ndarray | Rows,
                                  qs, bias=_reversed_rows(bias, n)):
         up[n - z:n - a] = kernels.up_in_sensor(r.q)[::-1]  # reversed row j is sample N−1−j
     del tr
-    wb = pass_weights(t, still_start(gyro, accel, rate_hz) is not None, still_last, tau_s)
+    still_first = still_start(gyro, accel, rate_hz) is not None
     for a, z, r in filter_blocks(gyro, accel, t, initial_attitude(accel, rate_hz), qs,
-                                 bias=bias):
-        u = _unit_mean(kernels.up_in_sensor(r.q), up[a:z], wb[a:z])
+                                 bias=bias):  # the weights a block at a time (8 B per sample)
+        u = _unit_mean(kernels.up_in_sensor(r.q), up[a:z],
+                       pass_weights(t, still_first, still_last, tau_s, a, z))
         up[a:z] = kernels.up_in_sensor(kernels.turn_vertical(r.q, u))
     return up
 
@@ -478,10 +545,14 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
         return 0.0
     if bias_sigma is not None:
         bias_sq = bias_power(lambda a, z: bias_sigma[a:z], len(bias_sigma))
-    q_i = strapdown(gyro, t, np.array([1.0, 0.0, 0.0, 0.0]), bias=bias)  # no N×3 gyro − bias
-    a_i = kernels.rotate(q_i, accel)
-    # in a_i's memory (rotate's output, C-contiguous, the quotient's layout): issue 19 item 5
-    u = np.divide(a_i, np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9), out=a_i)
+    # frame I a block at a time, twice (memory, issue 19 item 5: no N×4; every row its own)
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    u = np.empty((n, 3))  # the accelerometer's direction in frame I (C-contiguous, as it was)
+    for a, z, qb in strapdown_blocks(gyro, t, q0, bias):
+        a_i = kernels.rotate(qb, accel[a:z])
+        u[a:z] = np.divide(a_i, np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9),
+                           out=a_i)
+    del a_i
     m = u.mean(axis=0)
     if not np.linalg.norm(m) > 0:
         return 0.0
@@ -491,7 +562,7 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     e2 = np.cross(m, e1)
     # einsum, not BLAS (its threads stall on a loaded machine: 0.09–0.4 s per product at 1 M)
     x = np.einsum("nj,kj->nk", u, np.stack([e1, e2]))
-    del u, a_i
+    del u
     # the spectra only matter up to a few tens of ω_c (above it every term of the integrals
     # falls as Ω⁻² or faster): taken at fs_d ≈ 100 f_c after an anti-alias low-pass
     # (_decimate, its response at f_c 1 − 4·10⁻⁴; BROAD's 100 Hz: 13× fewer samples for
@@ -503,19 +574,18 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     seg = min(len(x), int(60.0 * fs_d))
     f, px = signal.welch(x, fs=fs_d, nperseg=seg, axis=0)
     del x
-    w_i = np.empty((n, 3))  # the rate in frame I, a block at a time; about its vertical m
-    for a in range(0, n, quat.BLOCK):
-        rows = slice(a, a + quat.BLOCK)
-        w_i[rows] = kernels.rotate(q_i[rows], gyro[rows] - (
-            bias(a, min(n, a + quat.BLOCK)) if callable(bias)
-            else bias[rows] if np.ndim(bias) == 2 else bias))
-    del q_i
-    p_m = np.einsum("nj,j->n", w_i, m)
-    w_h = w_i  # less its part about the vertical m, in place: it turns frame I, no tilt
-    for c in range(3):
-        w_h[:, c] -= p_m * m[c]
-    del p_m
+    # the rate in frame I, a block at a time, less its part about the vertical m: it turns
+    # frame I, no tilt
+    w_h = np.empty((n, 3))
+    for a, z, qb in strapdown_blocks(gyro, t, q0, bias):
+        w_i = kernels.rotate(qb, gyro[a:z] - (bias(a, z) if callable(bias)
+                                              else bias[a:z] if np.ndim(bias) == 2 else bias))
+        p_m = np.einsum("nj,j->n", w_i, m)
+        for c in range(3):
+            w_i[:, c] -= p_m * m[c]
+        w_h[a:z] = w_i
     _, pg = signal.welch(_decimate(w_h, r), fs=fs_d, nperseg=seg, axis=0)
+    del w_h
     w = 2.0 * math.pi * f[1:]
     sx = px[1:].sum(axis=1)
     sv = gyro_scale_sigma ** 2 * pg[1:].sum(axis=1) / w ** 2
@@ -533,7 +603,54 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
 def _decimate(x: np.ndarray, r: int, passes: int = 4) -> np.ndarray:
     """x (N×C) low-passed by ``passes`` centred moving means of r rows (sidelobes below
     0.22⁴ ≈ 2·10⁻³: vibration folded into the low frequencies stays out) and every r-th row
-    kept."""
+    kept. Memory (issue 19 item 5): a column at a time, each pass's running sum made a chunk
+    at a time without the padded copy, its means written over it: two N-long columns besides
+    x instead of three N×C (each sum and mean the one :func:`decimate_whole` forms, to the
+    bit)."""
+    if r <= 1:
+        return x
+    h = r // 2
+    # laid out column-major: not C-contiguous, as the strided rows of decimate_whole are not
+    # (scipy's welch takes another path for a C-contiguous input, whose sums round otherwise)
+    out = np.empty((x.shape[1], len(range(0, len(x), r)))).T
+    for c in range(x.shape[1]):
+        y = x[:, c]
+        for _ in range(passes):
+            y = _moving_mean(y, r, h)
+        out[:, c] = y[::r]
+    return out
+
+
+def _moving_mean(y: np.ndarray, r: int, h: int, chunk: int = 1 << 16) -> np.ndarray:
+    """One pass of :func:`decimate_whole` on a column: the centred mean of r values, the ends
+    held (the cumulative sum of y padded by h copies of its first value and r − 1 − h of its
+    last, continued chunk by chunk; the means written over the sums as they are read)."""
+    n = len(y)
+    c = np.empty(n + r)
+    c[0] = 0.0
+    pos = 1
+    pieces = [np.full(h, y[0])] + [y[a:a + chunk] for a in range(0, n, chunk)] \
+        + [np.full(r - 1 - h, y[-1])]
+    for p in pieces:
+        k = len(p)
+        if not k:
+            continue
+        if pos == 1:  # the first sum is the first value itself, as cumsum's is
+            np.cumsum(p, out=c[1:1 + k])
+        else:  # continued from the last sum: the same additions in the same order
+            c[pos:pos + k] = np.cumsum(np.concatenate(([c[pos - 1]], p)))[1:]
+        pos += k
+    for a in range(0, n, chunk):  # each mean reads sums not yet overwritten
+        b = min(n, a + chunk)
+        c[a:b] = (c[a + r:b + r] - c[a:b]) / r
+    return c[:n]
+
+
+def decimate_whole(x: np.ndarray, r: int, passes: int = 4) -> np.ndarray:
+    """x (N×C) low-passed by ``passes`` centred moving means of r rows (sidelobes below
+    0.22⁴ ≈ 2·10⁻³: vibration folded into the low frequencies stays out) and every r-th row
+    kept: :func:`_decimate` on the whole array at once (its plain version, kept for the test
+    that they agree)."""
     if r <= 1:
         return x
     y = x
@@ -572,13 +689,9 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     up_fb = None
     if w > 0:
         up_fb = forward_backward_vertical(gyro, accel, t, rate_hz, src.rows, settings.tau_s)
-    q = zero_phase(gyro, accel, t, rate_hz, src.rows, settings.tau_s, turns)
-    if up_fb is not None:  # into q a block of rows at a time (every row its own)
-        for a in range(0, len(q), quat.BLOCK):
-            rows = slice(a, a + quat.BLOCK)
-            q[rows] = kernels.turn_vertical(q[rows], _unit_mean(kernels.up_in_sensor(q[rows]),
-                                                                up_fb[rows], w))
-        del up_fb
+    # up_fb blended into the zero-phase attitude's rows as they are made
+    q = zero_phase(gyro, accel, t, rate_hz, src.rows, settings.tau_s, turns, up_fb, w)
+    del up_fb
     if bias_rows is not None:
         bias, sigma = src.at(bias_rows), src.sigma_at(bias_rows)
     else:
