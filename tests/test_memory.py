@@ -492,3 +492,104 @@ def test_filtfilt_in_blocks_equals_whole_arrays(n, block):
     assert np.array_equal(got, want) and got.flags.f_contiguous
     y = x.copy()
     assert np.array_equal(_filtfilt_blocks(sos, y, 7, out=y, block=block), want)
+
+
+@pytest.mark.parametrize("scenario,seconds,rate", [("drone", 90.0, 1000.0),
+                                                   ("flight", 40.0, 200.0)])
+def test_drift_smoother_in_blocks_equals_whole_arrays(sim_dir, scenario, seconds, rate,
+                                                      monkeypatch):
+    """The drift smoother's runs a block of nodes at a time (_pass_blocks) give the bias, σ
+    and scale of the whole-array runs (_pass_whole) to the bit, and its trajectory's rows
+    (BiasTrajectory.rows/at/sigma_at) the arrays drift_bias returns; small blocks put many
+    edges in."""
+    import functools
+
+    from conftest import make_session
+
+    from imucal.algo.attitude import drift_smoother as ds
+    from imucal.algo.attitude import smoother
+    from imucal.io.load import load_imu
+
+    d = load_imu(make_session(sim_dir, f"drift_{scenario}", scenario=scenario, seed=3,
+                              duration_s=seconds, rate_hz=rate))
+    s = smoother.DEFAULT_SMOOTHER
+    bias, _, turns, rest, b0 = smoother._two_passes(d.gyro, d.accel, d.t, d.rate_hz, s, d.temp)
+    guess = b0 if b0 is not None else np.median(bias, axis=0)
+    args = (d.gyro, d.accel, d.t, d.rate_hz, guess, rest, turns, s.tau_s, np.full(3, 0.01),
+            1e-4, d.temp, s.drift)
+    want = ds.drift_trajectory(*args, whole=True)
+    n = d.n
+    rows = np.array([0, 1, n // 3, n - 2, n - 1])
+    plain = ds._pass_blocks
+    for block in (997, 65536):
+        monkeypatch.setattr(ds, "_pass_blocks", functools.partial(plain, block=block))
+        got = ds.drift_trajectory(*args)
+        assert np.array_equal(got.rows(0, n), want.rows(0, n))
+        assert np.array_equal(got.sigma_rows(0, n), want.sigma_rows(0, n))
+        assert np.array_equal(got.scale, want.scale)
+        monkeypatch.undo()
+    b, sg, scale = ds.drift_bias(*args)
+    assert np.array_equal(b, want.rows(0, n)) and np.array_equal(sg, want.sigma_rows(0, n))
+    assert np.array_equal(want.at(rows), b[rows]) and np.array_equal(want.sigma_at(rows),
+                                                                      sg[rows])
+    assert np.array_equal(scale, want.scale)
+
+
+@pytest.mark.parametrize("turns", [False, True])
+@pytest.mark.parametrize("n", [10, 1000, 150_001])
+def test_zero_phase_in_blocks_equals_whole_arrays(n, turns):
+    """The zero-phase estimate with frame I integrated a block at a time, the low-pass in the
+    result's memory and a vertical blended in as rows are made equals zero_phase_whole and
+    the blend on its whole result; the bias as N×3 or as a function of its rows."""
+    from imucal.algo.attitude import kernels, smoother
+
+    rng = np.random.default_rng(n)
+    rate = 1000.0
+    t = np.arange(n) / rate
+    gyro = rng.normal(0, 0.3, (n, 3))
+    accel = rng.normal(0, 1.0, (n, 3)) + [0.0, 0.0, 9.8]
+    bias = rng.normal(0, 0.01, (n, 3))
+    leave = (np.arange(n) % 700 > 500) if turns else None
+    want = smoother.zero_phase_whole(gyro, accel, t, rate, bias, 0.5, leave)
+    for b in (bias, lambda a, z: bias[a:z]):
+        assert np.array_equal(smoother.zero_phase(gyro, accel, t, rate, b, 0.5, leave), want)
+    up = kernels.up_in_sensor(quat.normalize(rng.normal(size=(n, 4))))
+    blended = kernels.turn_vertical(want, smoother._unit_mean(kernels.up_in_sensor(want),
+                                                              up.copy(), 0.3))
+    assert np.array_equal(smoother.zero_phase(gyro, accel, t, rate, bias, 0.5, leave,
+                                              up.copy(), 0.3), blended)
+
+
+@pytest.mark.parametrize("n,r", [(1000, 1), (1000, 7), (70_000, 2), (300_001, 133)])
+def test_decimate_by_columns_equals_whole_arrays(n, r):
+    """_decimate a column at a time, without the padded copy, equals decimate_whole, and so
+    does scipy's Welch estimate of it (its sums depend on the input's layout)."""
+    from scipy import signal
+
+    from imucal.algo.attitude.smoother import _decimate, decimate_whole
+
+    rng = np.random.default_rng(r)
+    x = np.cumsum(rng.normal(size=(n, 3)), axis=0)
+    got, want = _decimate(x, r), decimate_whole(x, r)
+    assert np.array_equal(got, want)
+    seg = min(len(got), 600)
+    assert np.array_equal(signal.welch(got, fs=10.0, nperseg=seg, axis=0)[1],
+                          signal.welch(want, fs=10.0, nperseg=seg, axis=0)[1])
+
+
+@pytest.mark.parametrize("n", [1, 2, 65536, 65537, 200_001])
+def test_strapdown_blocks_equal_strapdown(n):
+    """strapdown_blocks' rows are strapdown's, with a bias of 3 values, N×3 or rows."""
+    from imucal.algo.attitude.gyro_integration import strapdown, strapdown_blocks
+
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.0009, 0.0011, n))
+    g = rng.normal(0, 1, (n, 3))
+    b = rng.normal(0, 0.01, (n, 3))
+    q0 = quat.normalize(rng.normal(size=4))
+    for bias, ref in ((None, g), (b[0], g - b[0]), (b, g - b), (lambda a, z: b[a:z], g - b)):
+        want = strapdown(ref, t, q0)
+        got = np.empty((n, 4))
+        for s, e, q in strapdown_blocks(g, t, q0, bias):
+            got[s:e] = q
+        assert np.array_equal(got, want)

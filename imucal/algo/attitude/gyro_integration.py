@@ -49,13 +49,15 @@ def strapdown(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
         _strapdown(np.ascontiguousarray(gyro, float), t, np.asarray(q0, float), out)
         return out
     rows = bias if callable(bias) else None
-    if rows is None:
-        bias = np.asarray(bias, float)
+    arr = None if rows is not None else np.asarray(bias, float)
     q = np.asarray(q0, float)
     for s in range(0, n, quat.BLOCK):
         a, e = max(s - 1, 0), min(n, s + quat.BLOCK)  # from the last row of the block before
-        g = gyro[a:e] - (rows(a, e) if rows is not None
-                         else bias[a:e] if bias.ndim == 2 else bias)
+        if rows is not None:
+            g = gyro[a:e] - rows(a, e)
+        else:
+            assert arr is not None
+            g = gyro[a:e] - (arr[a:e] if arr.ndim == 2 else arr)
         _strapdown(np.ascontiguousarray(g, float), t[a:e], q, out[a:e])
         q = out[e - 1].copy()
     return out

@@ -205,7 +205,11 @@ def _offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: f
         return bias, sigma, turns, np.zeros((3, 3))
     assert s.drift is not None
     qs = s.bias
-    guess = b0 if b0 is not None else np.median(bias, axis=0)
+    if b0 is not None:
+        guess = b0
+    else:
+        assert bias is not None
+        guess = np.median(bias, axis=0)
     del bias, sigma  # not held while the drift smoother runs (memory, issue 19 item 5)
     tr = drift_trajectory(gyro, accel, t, rate_hz, guess, rest, turns, s.tau_s,
                           np.full(3, math.radians(qs.bias_sigma_init_dps)),
