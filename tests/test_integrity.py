@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_here
+from conftest import ROOT, SHARED_DATA, run_here
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -357,3 +357,19 @@ def test_export_into_a_pipe_carries_the_csv_alone(tmp_path):
                     stdout=subprocess.PIPE)
     assert piped.returncode == 0 and piped.stdout == path.read_bytes()
     assert b"wrote /dev/stdout (5999 samples)" in piped.stderr
+
+
+@pytest.mark.skipif(not (SHARED_DATA / "flight_logs" / "sample_log_small.ulg").exists(),
+                    reason="shared flight logs not present")
+def test_import_into_a_pipe_is_a_session_and_json_beside_it_is_refused(tmp_path):
+    log = str(SHARED_DATA / "flight_logs" / "sample_log_small.ulg")
+    piped = _imucal("import", log, "-o", "/dev/stdout", stdout=subprocess.PIPE)
+    assert piped.returncode == 0 and b"wrote /dev/stdout" in piped.stderr, piped.stderr
+    copy = tmp_path / "imported.mcap"
+    copy.write_bytes(piped.stdout)
+    s = read_session(copy, check_blocks=True)
+    assert not s.truncated and s.samples > 1000 and "imucal.import" in s.metadata
+    both = _imucal("import", log, "-o", "/dev/stdout", "--json", stdout=subprocess.PIPE)
+    err = both.stderr.decode().strip()
+    assert both.returncode == 2 and both.stdout == b"" and err.count("\n") == 0, err
+    assert "--json" in err
