@@ -187,6 +187,36 @@ def test_csv_long_row_and_semicolons_are_named(tmp_path):
     assert_one_line_error(proc, "semi.csv", "semicolons", "comma-separated")
 
 
+def test_rows_ending_in_a_comma_are_read_unshifted(tmp_path):
+    """Every row one (empty) field longer than the header: pandas would take the first column
+    as the row index and shift the rest (t <- ax, ...): read as the file means it (T11); a
+    field more with a value (an unnamed counter, a decimal comma) is refused naming its line."""
+    import numpy as np
+
+    from imucal.io.imu_csv import read_imu_csv, read_reference_csv
+
+    rows = _rows(400)
+    plain = read_imu_csv(_csv(tmp_path, "plain.csv", "t,ax,ay,az,gx,gy,gz", rows))
+    trail = read_imu_csv(_csv(tmp_path, "trail.csv", "t,ax,ay,az,gx,gy,gz",
+                              [r + "," for r in rows]))
+    np.testing.assert_array_equal(trail.t, plain.t)
+    np.testing.assert_array_equal(trail.accel, plain.accel)
+    np.testing.assert_array_equal(trail.gyro, plain.gyro)
+    assert trail.t[1] == 0.01 and trail.accel[0, 2] == 9.81
+    ref = [f"{i * 0.01:.2f},0.5,0.5,0.5,0.5," for i in range(400)]
+    t, q = read_reference_csv(_csv(tmp_path, "reftrail.csv", "t,qw,qx,qy,qz", ref))
+    assert t[1] == 0.01 and np.allclose(q, 0.5)
+    counter = [f"{i},{r}" for i, r in enumerate(rows)]
+    proc = run_here("fuse", _csv(tmp_path, "counter.csv", "t,ax,ay,az,gx,gy,gz", counter),
+                    check=False)
+    assert_one_line_error(proc, "counter.csv: line 2 has 8 fields, the header 7",
+                          "Name every column")
+    comma = [r.replace("-0.02", "-0,02") for r in rows]  # ay written with a decimal comma
+    proc = run_here("info", _csv(tmp_path, "comma.csv", "t,ax,ay,az,gx,gy,gz", comma),
+                    check=False)
+    assert_one_line_error(proc, "comma.csv: line 2 has 8 fields", "decimal comma")
+
+
 def test_sweep_names_its_grid_option_and_the_log_reference(tmp_path):
     proc = run_here("sweep", SAMPLES / "flight.mcap", "--method", "quaternion", "--taus", "0",
                    check=False)

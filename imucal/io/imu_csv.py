@@ -103,8 +103,17 @@ def _read_table(path: Path, required: tuple[str, ...], what: str
     check_input_file(path)
     if path.stat().st_size == 0:
         raise ImucalError(f"{path}: the file is empty; expected a header row ({', '.join(required)})")
+    import warnings
+
     try:
-        df = pd.read_csv(path, sep=",", skipinitialspace=True, comment="#")
+        # index_col=False: when every data row has one field more than the header, pandas
+        # would otherwise take the first column as the row index and shift every column one
+        # to the left (t <- ax, ...). An empty last field (each row ending in a comma) is then
+        # dropped; a field more *with a value* is a loss of data pandas only warns about.
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", pd.errors.ParserWarning)
+            df = pd.read_csv(path, sep=",", skipinitialspace=True, comment="#",
+                             index_col=False)
     except pd.errors.EmptyDataError:
         raise ImucalError(f"{path}: no header row; expected columns {', '.join(required)}") from None
     except UnicodeDecodeError as exc:
@@ -120,6 +129,8 @@ def _read_table(path: Path, required: tuple[str, ...], what: str
                               "per header column); fix or remove that row") from None
         raise ImucalError(f"{path}: not a readable CSV ({first})") from None
     header = _raw_rows(path, 0)
+    if any(issubclass(w.category, pd.errors.ParserWarning) for w in caught):
+        raise ImucalError(_extra_fields(path, 0 if header is None else len(header[1])))
     names = [] if header is None else [f.strip().lower() for f in header[1]]
     for i, name in enumerate(names):
         if name and name in names[:i]:
@@ -169,6 +180,28 @@ def _cut_last_line(path: Path) -> str | None:
     return (f"{path.name}: the file ends inside a line (no newline after {shown!r}): cut short "
             "while being written? That last row was dropped; if it is whole, end the file with "
             "a newline")
+
+
+def _extra_fields(path: Path, n_header: int) -> str:
+    """The error for data rows with more fields than the header, a value in the extra one
+    (pandas drops an empty one: a row ending in a comma), naming the first such line."""
+    with open(path, encoding="utf-8-sig", errors="replace") as f:
+        seen_header = False
+        for lineno, line in enumerate(f, start=1):
+            content = line.split("#", 1)[0]
+            if not content.strip():
+                continue
+            if not seen_header:
+                seen_header = True
+                continue
+            fields = content.rstrip("\r\n").split(",")
+            if len(fields) > n_header and any(x.strip() for x in fields[n_header:]):
+                return (f"{path}: line {lineno} has {len(fields)} fields, the header "
+                        f"{n_header}: a column without a name in the header (a row counter?) "
+                        "or a decimal comma? Name every column in the header and write "
+                        "decimal points")
+    return (f"{path}: the data rows have more fields than the header ({n_header}); name "
+            "every column in the header")
 
 
 def _undecodable(path: Path, exc: UnicodeDecodeError) -> str:
