@@ -58,9 +58,13 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         return describe_session(path, from_session(session), session)
     else:
         data = load_imu(path, units)
+        # a CSV cut short while being written (its last row dropped): said as a flight log's
+        # damage is (docs/conventions.md §3.7), its warning also in "warnings"
+        cut = list(data.load_warnings)
         info = {"file": str(path), "format": "contract CSV", "file_bytes": path.stat().st_size,
-                "truncated": False, "config": None, "channels": [], "has_truth": False,
-                "poses": 0, "lost_messages": {}}
+                "truncated": bool(cut), "truncation": "; ".join(cut), "config": None,
+                "channels": [], "has_truth": False, "poses": 0, "lost_messages": {},
+                "warnings": cut}
     _add_data(info, data)
     return info
 

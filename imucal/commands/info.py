@@ -47,6 +47,9 @@ def info_cmd(
     if info.get("log") is not None:
         for note in info["log"]["warnings"]:
             warn(f"{session.name}: {note}")
+    elif info.get("format") == "contract CSV":
+        for note in info["warnings"]:  # a CSV cut short (already prefixed with its name)
+            warn(note)
     elif info.get("truncated"):
         from imucal.session.reader import damage_message
 

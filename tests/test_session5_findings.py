@@ -1,0 +1,39 @@
+"""Session 5's user findings (docs: /work is not cited; each test names its finding):
+info --json of a cut CSV, per-command rate wording, fuse's reference wording, the --live
+compile notice, info's sources table at 80 columns, stdout of a long simulate, simulate's
+and capture's sample counts, and the small ones (refusal before imports, note order, --help)."""
+
+from __future__ import annotations
+
+import json
+
+from conftest import run_here
+
+
+def _rows(n: int) -> list[str]:
+    return [f"{k * 0.01:.6f},0.1,0.2,9.8,0.001,0.002,0.003,25.0211765\n" for k in range(n)]
+
+
+def test_info_json_of_a_cut_csv_says_it_was_cut(tmp_path):
+    """T2: `info --json` of a CSV ending inside a row said nothing ("truncated": false, stderr
+    empty) while fuse warned: now the same warning on stderr, "truncated": true, "truncation"
+    and "warnings" as for a flight log (docs/conventions.md §3.7); a whole CSV: false, "", []."""
+    header = "t,ax,ay,az,gx,gy,gz,temp\n"
+    cut = tmp_path / "cut.csv"
+    cut.write_text(header + "".join(_rows(300)) + "3.000000,0.1,0.2,9.8,0.0")
+    r = run_here("info", str(cut), "--json")
+    out = json.loads(r.stdout)
+    assert out["samples"] == 300 and out["truncated"] is True
+    assert out["truncation"].startswith("cut.csv: the file ends inside a line")
+    assert out["warnings"] == [out["truncation"]]
+    assert "warning: cut.csv: the file ends inside a line" in r.stderr
+    fused = json.loads(run_here("fuse", str(cut), "--json").stdout)
+    assert fused["warnings"][0] == out["truncation"]  # the same words as fuse's
+    human = run_here("info", str(cut))
+    assert "warning: cut.csv: the file ends inside a line" in human.stderr
+    whole = tmp_path / "whole.csv"
+    whole.write_text(header + "".join(_rows(300)))
+    r = run_here("info", str(whole), "--json")
+    out = json.loads(r.stdout)
+    assert (out["truncated"], out["truncation"], out["warnings"]) == (False, "", [])
+    assert "warning" not in r.stderr
