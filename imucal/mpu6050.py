@@ -160,12 +160,14 @@ def check_sample_rate(rate_hz: float, dlpf_cfg: int | None = None,
     """Refuse a sample rate the MPU-6050 cannot run at (every command's ``--rate``: capture's
     sources and the simulator alike): from :data:`MIN_RATE_HZ` to the gyro output rate of
     ``dlpf_cfg`` (8 kHz with DLPF_CFG 0, 1 kHz otherwise; 8 kHz when the DLPF is not known),
-    or to ``limit_hz`` where the source itself is slower (``limit_reason`` says why)."""
+    or to ``limit_hz`` where the source itself is no faster (``limit_reason`` says why: the
+    simulator's ceiling is worded as the simulator's, never as a DLPF_CFG that would not lift
+    it)."""
     hi = 8000.0 if dlpf_cfg is None else gyro_output_rate_hz(dlpf_cfg)
     why = ("the MPU-6050's rates" if dlpf_cfg is None else
            "the MPU-6050's rates with DLPF_CFG 0" if hi > 1000.0 else
            f"the MPU-6050's rates with DLPF_CFG {dlpf_cfg}; DLPF_CFG 0 allows up to 8000 Hz")
-    if limit_hz is not None and limit_hz < hi:
+    if limit_hz is not None and limit_hz <= hi:
         hi, why = limit_hz, limit_reason
     if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= hi):
         raise ImucalError(f"--rate {rate_hz:g} is out of range: it must be between "

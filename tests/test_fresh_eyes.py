@@ -208,15 +208,24 @@ def test_capture_takes_the_options_of_its_source(tmp_path):
     assert json.loads(run_here("info", out, "--json").stdout)["config"]["accel_range_g"] == 8
 
 
-@pytest.mark.parametrize(("rate", "dlpf", "needle"), [
-    ("0.1", "3", "between 3.906 (1 kHz / 256) and 1000 Hz (the MPU-6050's rates with DLPF_CFG 3"),
-    ("2000", "3", "and 1000 Hz (the MPU-6050's rates with DLPF_CFG 3; DLPF_CFG 0 allows up to"),
-    ("9000", "0", "and 1000 Hz (the simulator computes 1000 samples/s)"),
-    ("nan", "3", "--rate nan: give a finite number"),  # the error boundary's check
+SIM_CEILING = ("and 1000 Hz (the simulator's ceiling: it computes 1000 samples/s at any "
+               "DLPF_CFG)")
+
+
+@pytest.mark.parametrize(("rate", "dlpf", "needle", "chip_needle"), [
+    ("0.1", "3", "between 3.906 (1 kHz / 256) " + SIM_CEILING,
+     "between 3.906 (1 kHz / 256) and 1000 Hz (the MPU-6050's rates with DLPF_CFG 3"),
+    # session 5, T3: the simulator's refusal named DLPF_CFG 0 / 8 kHz, which it then refused
+    ("2000", "3", SIM_CEILING,
+     "and 1000 Hz (the MPU-6050's rates with DLPF_CFG 3; DLPF_CFG 0 allows up to 8000 Hz)"),
+    ("9000", "0", SIM_CEILING, "and 8000 Hz (the MPU-6050's rates with DLPF_CFG 0)"),
+    ("nan", "3", "--rate nan: give a finite number", None),  # the error boundary's check
 ])
 def test_capture_and_simulate_refuse_the_same_rates_in_the_same_words(tmp_path, rate, dlpf,
-                                                                     needle):
-    """capture accepted 0.1–8000 Hz whatever the DLPF, simulate 4–1000 Hz."""
+                                                                     needle, chip_needle):
+    """capture accepted 0.1–8000 Hz whatever the DLPF, simulate 4–1000 Hz. The simulator
+    (simulate, capture --source sim) words its own ceiling; a real sensor's source the chip's
+    range at its DLPF."""
     cap = run_here("capture", "--source", "sim", "--rate", rate, "--dlpf", dlpf, "--duration",
                   "0.2", "-o", tmp_path / "c.mcap", check=False)
     sim = run_here("simulate", "static", "--rate", rate, "--dlpf", dlpf, "--duration", "1", "-o",
@@ -224,11 +233,11 @@ def test_capture_and_simulate_refuse_the_same_rates_in_the_same_words(tmp_path, 
     assert_one_line_error(cap, needle)
     assert_one_line_error(sim, needle)
     assert cap.stderr == sim.stderr
-    if rate != "nan":  # a real sensor's source: the chip's range at its DLPF, in those words
+    assert "8000" not in sim.stderr
+    if chip_needle is not None:
         chip = run_here("capture", "--source", "i2c", "--bus", "99", "--rate", rate, "--dlpf",
                        dlpf, "-o", tmp_path / "i.mcap", check=False)
-        assert_one_line_error(chip, "between 3.906 (1 kHz / 256) and "
-                              + ("8000 Hz" if dlpf == "0" else "1000 Hz"))
+        assert_one_line_error(chip, chip_needle)
 
 
 def test_the_simulator_s_own_limit_is_one_message_for_both(tmp_path):
@@ -236,7 +245,7 @@ def test_the_simulator_s_own_limit_is_one_message_for_both(tmp_path):
                   "0.2", "-o", tmp_path / "c.mcap", check=False)
     sim = run_here("simulate", "static", "--rate", "2000", "--dlpf", "0", "--duration", "1",
                   "-o", tmp_path / "s.mcap", check=False)
-    assert_one_line_error(cap, "and 1000 Hz (the simulator computes 1000 samples/s)")
+    assert_one_line_error(cap, SIM_CEILING)
     assert cap.stderr == sim.stderr
     # the slowest rate the chip runs at is taken by both
     run_here("simulate", "static", "--rate", "3.90625", "--duration", "10", "-o",

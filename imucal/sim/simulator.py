@@ -183,7 +183,8 @@ class SimSettings:
             raise ImucalError("DLPF setting must be 0..6")
         if self.rate_hz is not None:  # the chip's range (capture's too), and the simulator's
             mpu6050.check_sample_rate(self.rate_hz, self.dlpf_cfg, INTERNAL_RATE_HZ,
-                                      f"the simulator computes {INTERNAL_RATE_HZ:g} samples/s")
+                                      f"the simulator's ceiling: it computes {INTERNAL_RATE_HZ:g} "
+                                      "samples/s at any DLPF_CFG")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ImucalError("the simulated duration must be positive (seconds)")
         if (self.poses is not None and self.poses < 1) or (
