@@ -37,3 +37,38 @@ def test_info_json_of_a_cut_csv_says_it_was_cut(tmp_path):
     out = json.loads(r.stdout)
     assert (out["truncated"], out["truncation"], out["warnings"]) == (False, "", [])
     assert "warning" not in r.stderr
+
+
+def test_fuse_words_what_it_scored_against(tmp_path):
+    """N2: fuse printed "against ground truth" for --reference log (the log's own EKF) and a
+    reference CSV; --json did not say. Now the human line names it as sweep's title does, and
+    --json's "reference" is "truth" | "log" | the CSV's path | null. The CSV exported from the
+    session's truth scores the same RMSE as the session's own truth. N8: the notes come under
+    the header line."""
+    from conftest import ROOT, SHARED_DATA
+
+    flight = ROOT / "sample_logs" / "flight.mcap"
+    own = run_here("fuse", flight)
+    lines = own.stdout.splitlines()
+    assert lines[0].startswith("flight.mcap: complementary, ")
+    assert lines[1].startswith("  note: pre-flight gyro bias removed")
+    assert "  inclination RMSE against ground truth: " in own.stdout
+    truth = json.loads(run_here("fuse", flight, "--json").stdout)
+    assert truth["reference"] == "truth" and truth["inclination_rmse_deg"] > 0
+
+    csv, ref = tmp_path / "f.csv", tmp_path / "fref.csv"
+    run_here("export", flight, "-o", csv, "--reference", ref)
+    scored = json.loads(run_here("fuse", csv, "--reference", ref, "--json").stdout)
+    assert scored["reference"] == str(ref)
+    assert abs(scored["inclination_rmse_deg"] - truth["inclination_rmse_deg"]) < 0.01
+    human = run_here("fuse", csv, "--reference", ref).stdout
+    assert "inclination RMSE against fref.csv: " in human and "ground truth" not in human
+    unscored = json.loads(run_here("fuse", csv, "--json").stdout)
+    assert unscored["reference"] is None and unscored["inclination_rmse_deg"] is None
+
+    ulog = SHARED_DATA / "flight_logs" / "sample_log_small.ulg"
+    log = json.loads(run_here("fuse", ulog, "--reference", "log", "--json").stdout)
+    assert log["reference"] == "log" and log["inclination_rmse_deg"] is not None
+    human = run_here("fuse", ulog, "--reference", "log").stdout
+    assert ("inclination RMSE against sample_log_small.ulg's own attitude estimate: "
+            in human) and "ground truth" not in human

@@ -156,6 +156,7 @@ def fuse_cmd(
                        "tau": tau if tau is not None else DEFAULT_TAU_S,
                        "kinematics": (kinematics or Kinematics.QUATERNION).value},
         "inclination_rmse_deg": rmse,
+        "reference": _reference_kind(reference, q_true),
         "final_attitude_deg": {"roll": roll, "pitch": pitch, "yaw": yaw},
         "gyro_bias_estimate": None if result.bias is None else
         np.asarray(result.bias)[-1].tolist(),
@@ -171,11 +172,12 @@ def fuse_cmd(
     if json_out:
         print_json(with_load_warnings(obj, data))
         return
-    for n in result.notes:
-        console.print(f"  note: {escape(str(n))}")
     console.print(f"{escape(data.name)}: {result.method}, {data.n:,} samples over {data.duration_s:.1f} s")
+    for n in result.notes:  # under the header line they are about (session 5, N8)
+        console.print(f"  note: {escape(str(n))}")
     if rmse is not None:
-        console.print(f"  inclination RMSE against ground truth: [bold]{rmse:.3f}°[/]")
+        console.print(f"  inclination RMSE {escape(_against(data.name, reference))}: "
+                      f"[bold]{rmse:.3f}°[/]")
     if result.method == "gyro":
         # its estimate (--json's gyro_bias_estimate) is the pre-flight one it subtracted (the
         # note above), constant, or none (null): it learns none of its own
@@ -197,6 +199,27 @@ def fuse_cmd(
     console.print(f"  note: {escape(YAW_NOTE)}")
     if output is not None:
         console.print(f"[green]wrote[/] {escape(str(output))}")
+
+
+def _reference_kind(reference: Path | None, q_true) -> str | None:
+    """What fuse --json's ``"reference"`` says the RMSE was scored against
+    (docs/conventions.md §3.5): "truth" (a simulated session's own), "log" (the flight log's
+    own estimate, --reference log), the reference CSV's path as given, None when unscored."""
+    if q_true is None:
+        return None
+    if reference is None:
+        return "truth"
+    return LOG_REFERENCE if str(reference) == LOG_REFERENCE else str(reference)
+
+
+def _against(name: str, reference: Path | None) -> str:
+    """The words for what a score is against (fuse's RMSE line, sweep's title): only a
+    simulated session's truth is "ground truth"; a log's estimate and a CSV are named."""
+    if reference is None:
+        return "against ground truth"
+    if str(reference) == LOG_REFERENCE:
+        return f"against {name}'s own attitude estimate"
+    return f"against {reference.name}"
 
 
 def _bias_rows(n: int, max_points: int = 200) -> np.ndarray:
@@ -292,14 +315,7 @@ def sweep_cmd(
     if json_out:
         print_json(with_load_warnings(obj, data))
         return
-    if q_true is None:
-        against = "reference-free score"
-    elif reference is None:
-        against = "against ground truth"
-    elif str(reference) == LOG_REFERENCE:
-        against = f"against {data.name}'s own attitude estimate"
-    else:
-        against = f"against {reference.name}"
+    against = "reference-free score" if q_true is None else _against(data.name, reference)
     t = Table(title=f"{escape(data.name)}: {name} sweep ({against})", title_justify="left")
     t.add_column(res.parameter, justify="right")
     if res.equivalent_time_constant_s is not None:
