@@ -482,3 +482,60 @@ def test_batch_fuse_table_leaves_out_a_bias_column_no_file_has(tmp_path, monkeyp
             b = doc["results"][0]["gyro_bias_estimate"]
             cells = [c.strip() for c in row.split("│")[5:8]]
             assert cells == [f"{math.degrees(v):.4f}" for v in b], (cells, b)
+
+
+def test_an_unestimated_gyro_scale_is_not_a_value_of_the_statistics(tmp_path):
+    """Session 5 T12: six-position boards fit no gyro matrix ("bias only"; the file keeps the
+    identity), so their gyro scale is not a value; before, their 1.0s made the one measured
+    scale (the simulator's truth) the outlier. A fleet of three six-position and three
+    multi-position boards: the gyro-scale statistics are the three measured boards', each near
+    its simulated truth, and no board is flagged on a gyro scale."""
+    from imucal.sim.simulator import SimSettings, simulate
+
+    truth = {}
+    for seed in (5, 6, 7):
+        simulate(SimSettings(scenario="six-position", seed=seed, samples_per_pose=300)).write(
+            tmp_path / f"six{seed}.mcap")
+    for seed in (2, 3, 4):
+        sim = simulate(SimSettings(scenario="multi-position", seed=seed, poses=14,
+                                   samples_per_pose=300))
+        sim.write(tmp_path / f"multi{seed}.mcap")
+        truth[f"multi{seed}.mcap"] = np.diag(np.array(sim.truth_params()["gyro_T"]))
+    r = run_here("batch", "calibrate", str(tmp_path), "--workers", "0", "--json")
+    doc = json.loads(r.stdout)
+    rows = {Path(row["file"]).name: row for row in doc["results"]}
+    assert all(row["ok"] for row in rows.values()), [row["error"] for row in rows.values()]
+    for name, row in rows.items():
+        values = doc["values"][row["file"]]
+        if name.startswith("six"):
+            assert row["gyro"]["method"].startswith("bias only")
+            assert row["gyro"]["scale"] == [1.0, 1.0, 1.0]  # the file keeps its identity
+            assert not any(k.startswith("gyro_scale") for k in values), values
+            assert "accel_scale_x" in values and "gyro_bias_x" in values  # these are measured
+        else:
+            scale = [values[f"gyro_scale_{a}"] for a in "xyz"]
+            np.testing.assert_allclose(scale, truth[name], atol=2e-3)
+    st = doc["statistics"]["gyro_scale_x"]
+    assert st["boards"] == 3 and st["median"] != 1.0
+    assert doc["statistics"]["gyro_bias_x"]["boards"] == 6
+    assert not [o for o in doc["outliers"] if o["parameter"].startswith("gyro_scale")], \
+        doc["outliers"]
+    human = run_here("batch", "calibrate", str(tmp_path), "--workers", "0")
+    flagged = [ln for ln in human.stdout.splitlines() if "outlier:" in ln]
+    assert not [ln for ln in flagged if "gyro_scale" in ln], flagged
+
+
+def test_the_bias_only_accelerometer_model_has_no_scale_value():
+    """accel.model 3 ("bias only") holds the scale at 1 (σ 0): not a measured value."""
+    from imucal.batch.summary import key_numbers
+
+    row = {"ok": True, "accel": {"bias": [0.1, 0.2, 0.3], "scale": [1.0, 1.0, 1.0],
+                                 "residual_rms": 0.04, "model": 3},
+           "gyro": {"bias": [0.0, 0.0, 0.0], "scale": [1.01, 0.99, 1.0],
+                    "matrix_sigma": [[1e-4] * 3] * 3}}
+    v = key_numbers("calibrate", row)
+    assert "accel_scale_x" not in v and v["accel_bias_z"] == 0.3 and v["gyro_scale_x"] == 1.01
+    row["accel"]["model"] = 6
+    row["gyro"]["matrix_sigma"] = None
+    v = key_numbers("calibrate", row)
+    assert v["accel_scale_x"] == 1.0 and "gyro_scale_x" not in v

@@ -112,11 +112,29 @@ def key_numbers(command: str, row: dict[str, Any]) -> dict[str, float]:
         return {k: float(v) for k, v in (row.get("summary") or {}).items()
                 if isinstance(v, float) and math.isfinite(v)}
     out = {}
+    skip = not_estimated(command, row)
     for name, path in KEY_NUMBERS[command]:
         v = _get(row, path)
-        if v is not None:
+        if v is not None and name not in skip:
             out[name] = v
     return out
+
+
+def not_estimated(command: str, row: dict[str, Any]) -> set[str]:
+    """The key numbers a file's JSON holds at their default rather than measured: left out of
+    its values (so of the statistics and outliers), as a null term is (docs/batch.md). A gyro
+    matrix that was not fitted ("bias only": no ``gyro.matrix_sigma``) is the identity, its
+    scale 1.0; the accelerometer's "bias only" model (``accel.model`` 3) holds its scale at 1."""
+    if command != "calibrate":
+        return set()
+    skip: set[str] = set()
+    gyro = row.get("gyro")
+    if isinstance(gyro, dict) and gyro.get("matrix_sigma") is None:
+        skip.update(n for n, _ in _axes("gyro_scale", ()))
+    accel = row.get("accel")
+    if isinstance(accel, dict) and accel.get("model") == 3:
+        skip.update(n for n, _ in _axes("accel_scale", ()))
+    return skip
 
 
 MAD_SCALE = 0.6745
