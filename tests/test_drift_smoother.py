@@ -216,3 +216,39 @@ def test_drift_bias_weighs_down_the_nodes_a_manoeuvre_moves():
                 assert err.max() < 1.5e-3, (seed, err.max(axis=0))
                 assert np.mean(err < 2 * sigma) > 0.99
         assert rms[4.0] < 0.5 * rms[None], (seed, rms)
+
+
+def test_temperature_offset_equals_uniform_filter():
+    """The drift smoother's ΔT made for rows on demand (TemperatureOffset: the running sum's
+    compiled kernel _box_sums, kept every block) equals ΔT of scipy's uniform_filter1d (mode
+    nearest) to the bit, by blocks, blocks overlapping by a row, odd slices and index sets;
+    the kernel equals its plain version."""
+    from scipy.ndimage import uniform_filter1d
+
+    from imucal.algo.attitude.drift_smoother import (
+        TemperatureOffset,
+        _box_sums,
+        box_sums_reference,
+    )
+
+    rng = np.random.default_rng(11)
+    for n, size in [(1, 1), (10, 3), (1000, 5000), (70_000, 1), (200_001, 500), (300_000, 5000)]:
+        x = 25.0 + np.cumsum(rng.normal(0, 0.01, n)) + np.round(rng.normal(0, 1, n)) / 340
+        tt = uniform_filter1d(x, size, mode="nearest")
+        want = tt - tt[0]
+        d = TemperatureOffset(x, size)
+        b = 65536
+        assert np.array_equal(np.concatenate([d.rows(a, a + b) for a in range(0, n, b)]), want)
+        assert np.array_equal(np.concatenate(
+            [d.rows(max(a - 1, 0), a + b)[1 if a else 0:] for a in range(0, n, b)]), want)
+        a, z = n // 3, n // 3 + 7001
+        assert np.array_equal(d.rows(a, z), want[a:z])
+        idx = np.unique(rng.integers(0, n, 40))
+        assert np.array_equal(d.at(idx), want[idx])
+        k = min(n - 1, 5)
+        out1, out2 = np.empty(n - k), np.empty(n - k)
+        s0 = d.marks[0]
+        r1 = _box_sums(d.x, size, 0, s0, k, n, out1)
+        r2 = box_sums_reference(d.x, size, 0, s0, k, n, out2)
+        assert np.array_equal(out1, out2) and r1 == r2
+        assert np.array_equal(out1 - d.t0, want[k:])

@@ -336,6 +336,93 @@ def _lowpass_i(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
     return q_i, lp
 
 
+@njit(cache=True, nogil=True)
+def _box_sums(x, size, k, s, a, z, out):
+    """The running sum of ``size`` values of x about each row (the ends held: row j reads
+    x[clip(j − size//2 + i)], i < size), s at row k (k ≤ a) given: ``out[j − a]`` ← its mean
+    at rows a … z−1, stepping s as scipy's ``uniform_filter1d`` does (the difference of the
+    value entering and the one leaving, added), so each mean is its to the bit; returns s at
+    row z − 1. :func:`box_sums_reference` is the plain version."""
+    n = x.shape[0]
+    h = size // 2
+    if k >= a:
+        out[k - a] = s / size
+    for j in range(k + 1, z):
+        j2 = min(max(j + size - 1 - h, 0), n - 1)
+        j1 = min(max(j - 1 - h, 0), n - 1)
+        s += x[j2] - x[j1]
+        if j >= a:
+            out[j - a] = s / size
+    return s
+
+
+def box_sums_reference(x: np.ndarray, size: int, k: int, s: float, a: int, z: int,
+                       out: np.ndarray) -> float:
+    """The plain version of :func:`_box_sums` (the same loop, in Python)."""
+    n = len(x)
+    h = size // 2
+    if k >= a:
+        out[k - a] = s / size
+    for j in range(k + 1, z):
+        s += float(x[min(max(j + size - 1 - h, 0), n - 1)] - x[min(max(j - 1 - h, 0), n - 1)])
+        if j >= a:
+            out[j - a] = s / size
+    return s
+
+
+class TemperatureOffset:
+    """ΔT = T̄ − T̄[0], T̄ the temperature's centred mean over ``size`` samples (the ends held:
+    ``uniform_filter1d(temp, size, mode="nearest")``, to the bit), made for rows on demand
+    from its running sum kept every :data:`_BLOCK` rows: 8 B per sample less than the N-long
+    ΔT (issue 19 item 5)."""
+
+    def __init__(self, temp: np.ndarray, size: int) -> None:
+        self.x = np.ascontiguousarray(temp, float)
+        self.size = int(size)
+        n = len(self.x)
+        s = 0.0
+        for i in range(self.size):  # the first window's sum, as uniform_filter1d adds it
+            s += float(self.x[min(max(i - self.size // 2, 0), n - 1)])
+        self.marks = [s]
+        """The running sum at rows 0, _BLOCK, 2·_BLOCK, …"""
+        buf = np.empty(1)
+        for k in range(_BLOCK, n, _BLOCK):
+            s = float(_box_sums(self.x, self.size, k - _BLOCK, s, k, k + 1, buf))
+            self.marks.append(s)
+        self.t0 = self.marks[0] / self.size
+        self._last = (0, self.marks[0])
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def rows(self, a: int, z: int) -> np.ndarray:
+        """ΔT at rows a … z−1 (z at most N, as a slice)."""
+        z = min(z, len(self.x))
+        out = np.empty(max(0, z - a))
+        if z <= a:
+            return out
+        k = (a // _BLOCK) * _BLOCK
+        s = self.marks[a // _BLOCK]
+        if k < self._last[0] <= a:  # from where the last call ended (the next block)
+            k, s = self._last
+        s = float(_box_sums(self.x, self.size, k, s, a, z, out))
+        self._last = (z - 1, s)
+        out -= self.t0
+        return out
+
+    def at(self, idx: np.ndarray) -> np.ndarray:
+        """ΔT at the rows ``idx``."""
+        idx = np.asarray(idx, np.int64)
+        out = np.empty(len(idx))
+        blocks = idx // _BLOCK
+        for b in np.unique(blocks).tolist():
+            sel = blocks == b
+            a = int(b) * _BLOCK
+            z = min(len(self.x), int(idx[sel].max()) + 1)
+            out[sel] = self.rows(a, z)[idx[sel] - a]
+        return out
+
+
 class BiasTrajectory:
     """The drift smoother's bias and its σ as the node values they are interpolated from,
     made into rows on demand (:meth:`rows`, :meth:`at`, :meth:`sigma_at`): the N×3 bias
@@ -344,7 +431,8 @@ class BiasTrajectory:
     arrays: the guess, each run's correction interpolated at the row's time, then the
     temperature term; so the rows are its arrays' to the bit."""
 
-    def __init__(self, t: np.ndarray, guess: np.ndarray, d_temp: np.ndarray | None) -> None:
+    def __init__(self, t: np.ndarray, guess: np.ndarray, d_temp: TemperatureOffset | None
+                 ) -> None:
         self.t = t
         self.guess = guess
         """The first linearisation (3, or N×3)."""
@@ -372,10 +460,17 @@ class BiasTrajectory:
             for c in range(3):
                 out[:, c] += np.interp(tt, self.tn, run[:, c])
         if self.k is not None and self.d_temp is not None:
-            dt = self.d_temp[idx]
+            dt = self._d_temp(idx)
             for c in range(3):
                 out[:, c] += dt * self.k[c]
         return out
+
+    def _d_temp(self, idx: slice | np.ndarray) -> np.ndarray:
+        assert self.d_temp is not None
+        if isinstance(idx, slice):
+            a, z, _ = idx.indices(len(self.t))
+            return self.d_temp.rows(a, z)
+        return self.d_temp.at(idx)
 
     def rows(self, a: int, z: int) -> np.ndarray:
         """The bias at samples a … z−1 (rad/s)."""
@@ -389,10 +484,11 @@ class BiasTrajectory:
         assert self.sigma_nodes is not None
         tt = self.t[idx]
         out = np.empty((len(tt), 3))
+        dt = self._d_temp(idx) if self.sigma_k is not None and self.d_temp is not None else None
         for c in range(3):
             out[:, c] = np.interp(tt, self.tn, self.sigma_nodes[:, c])
-            if self.sigma_k is not None and self.d_temp is not None:
-                out[:, c] += self.d_temp[idx] ** 2 * self.sigma_k[c]
+            if dt is not None and self.sigma_k is not None:
+                out[:, c] += dt ** 2 * self.sigma_k[c]
         np.sqrt(out, out=out)
         return out
 
@@ -438,20 +534,16 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     block and not held: one N×3 (the low-passed direction) besides the inputs. ``whole``:
     the whole-array version of each run (:func:`_pass_whole`, as it was), kept for the test
     that they agree."""
-    from scipy.ndimage import uniform_filter1d
-
     n = len(t)
     c_sigma0 = np.asarray(c_sigma0, float)
     rest = np.asarray(rest, bool)
     leave_out = np.asarray(leave_out, bool)
     use_t = temp is not None and bool(np.all(np.isfinite(temp))) and tempco_sigma > 0 \
         and float(np.ptp(temp)) > 0
-    if use_t:
+    d_temp: TemperatureOffset | None = None
+    if use_t:  # ΔT of the temperature's 5 s mean, made for rows as they are used
         assert temp is not None
-        tt = uniform_filter1d(np.asarray(temp, float), max(1, int(5 * rate_hz)), mode="nearest")
-        d_temp = tt - tt[0]
-    else:
-        d_temp = np.zeros(n)
+        d_temp = TemperatureOffset(temp, max(1, int(5 * rate_hz)))
     rw = s.rate_random_walk ** 2
     # the constant parameters p: k (3, with a temperature), then the scale matrix S (9, row-major)
     prior_p = ([tempco_sigma] * 3 if use_t else []) + (
@@ -555,7 +647,9 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
             H = np.zeros((3, ns))
             H[:, 3:6] = np.eye(3)
             if i_k is not None:
-                H[:, i_k:i_k + 3] = d_temp[sel].mean() * np.eye(3)
+                assert d_temp is not None
+                H[:, i_k:i_k + 3] = d_temp.rows(int(lo[jr]), int(hi[jr]))[sel - lo[jr]].mean() \
+                    * np.eye(3)
             rest_meas[jr] = (H, g.mean(axis=0), np.diag(_mean_variance(g, rate_hz,
                                                                       s.rest_block_s)))
         h_acc = np.zeros((2, ns))
@@ -610,18 +704,20 @@ Rows = Callable[[int, int], np.ndarray]
 
 
 def _pass_whole(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float, tau_s: float,
-                leave_out: np.ndarray, d_temp: np.ndarray | None, scale: bool,
+                leave_out: np.ndarray, d_temp: TemperatureOffset | None, scale: bool,
                 nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One run's accelerometer direction in frame I, low-passed (:func:`_lowpass_i`, N×3
     column-major), and its drift sums (:func:`_block_drift_sums`), from the whole rate
     ``w_rows(0, N)`` and frame I at once: the plain version of :func:`_pass_blocks`."""
     w_b = w_rows(0, len(t))
     q_i, u = _lowpass_i(w_b, accel, t, rate_hz, None, tau_s, leave_out)
-    return u, _block_drift_sums(q_i, t, w_b, d_temp, scale, nodes)
+    return u, _block_drift_sums(q_i, t, w_b, None if d_temp is None else d_temp.rows(0, len(t)),
+                                scale, nodes)
 
 
 def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
-                 tau_s: float, leave_out: np.ndarray, d_temp: np.ndarray | None, scale: bool,
+                 tau_s: float, leave_out: np.ndarray, d_temp: TemperatureOffset | None,
+                 scale: bool,
                  nodes: np.ndarray, block: int = 65536) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_pass_whole` a block of nodes at a time (:func:`_block_drift_sums`' blocks):
     the rate (``w_rows``), frame I (the strapdown kernel from the attitude the block before
@@ -676,7 +772,7 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
             x[leave_out[a:z]] = 0.0
         out[a:z], zi = signal.sosfilt(sos, x, axis=0, zi=zi)
         if j0 < len(nodes) - 1:
-            cols = [np.ones(z - a)] + ([d_temp[a:z]] if d_temp is not None else []) \
+            cols = [np.ones(z - a)] + ([d_temp.rows(a, z)] if d_temp is not None else []) \
                 + ([w[:, 0], w[:, 1], w[:, 2]] if scale else [])
             _drift_sums(q, np.ascontiguousarray(t[a + 1:z + 1] - t[a:z], float),
                         np.ascontiguousarray(np.stack(cols, axis=1), float),

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imucal._memory import release
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
 from imucal.algo.attitude.drift_smoother import (
@@ -205,6 +206,7 @@ def _offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: f
         return bias, sigma, turns, np.zeros((3, 3))
     assert s.drift is not None
     qs = s.bias
+    release()  # the passes' freed heap back to the system (imucal._memory)
     if b0 is not None:
         guess = b0
     else:
@@ -683,6 +685,8 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     b_out, s_out, turns, scale = _offline_bias(gyro, accel, t, rate_hz, settings, temp)
     src = _source(b_out, s_out)
     del b_out, s_out
+    # each phase's freed heap back to the system before the next (imucal._memory)
+    release()
     w = settings.weight_fb
     if w is None:
         w = min(settings.weight_fb_max, blend_weight(
@@ -691,8 +695,10 @@ def smooth(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     # the forward–backward estimate's vertical before the zero-phase attitude, which is
     # then not held while the filter runs both ways (memory, issue 19 item 5)
     up_fb = None
+    release()
     if w > 0:
         up_fb = forward_backward_vertical(gyro, accel, t, rate_hz, src.rows, settings.tau_s)
+        release()
     # up_fb blended into the zero-phase attitude's rows as they are made
     q = zero_phase(gyro, accel, t, rate_hz, src.rows, settings.tau_s, turns, up_fb, w)
     del up_fb
