@@ -240,7 +240,22 @@ def load_reference(data: ImuData, reference: Path | None):
         warn(m)
         data.load_warnings.append(m)
     _coverage(data, q, str(reference), bool(np.isnan(q_ref).any()))
+    _vertical(data, q, str(reference))
     return q
+
+
+def _vertical(data: ImuData, q: np.ndarray, name: str) -> None:
+    """A reference CSV whose vertical contradicts the accelerometer's at the rests: refused
+    when another common convention fits (scalar last, NED, FRD …), else warned (stderr and
+    the --json "warnings"); imucal/analysis/reference_check.py."""
+    from imucal.analysis.fuse import quasi_static
+    from imucal.analysis.reference_check import check_reference_vertical
+
+    rest = quasi_static(data)
+    w = check_reference_vertical(data.accel, q, rest, float(rest.sum()) / data.rate_hz, name)
+    if w:
+        warn(w)
+        data.load_warnings.append(w)
 
 
 def _coverage(data: ImuData, q, name: str, unknown_rows: bool = False) -> None:
