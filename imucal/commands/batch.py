@@ -43,8 +43,12 @@ ReportDir = Annotated[Path, typer.Option(
     "--report-dir", help="report: the folder for each file's own report (NAME.html and "
     "NAME.summary.csv).", rich_help_panel="Batch")]
 
+BatchForce = Annotated[bool, typer.Option(
+    "--force", help="Replace an existing -o (and, for report, a --report-dir file) that imucal "
+    "did not write (a recording is never replaced).", rich_help_panel="Batch")]
+
 _BATCH_PARAMS = ("sessions", "workers", "scheduler", "summary_output", "batch_json",
-                 "report_dir")
+                 "report_dir", "force")
 
 
 def _batch_command(command: str):
@@ -53,14 +57,15 @@ def _batch_command(command: str):
 
     single = command_function(command)
     sig = inspect.signature(single, eval_str=True)
-    skip = {"session", "json_out", *PER_FILE_OUTPUTS[command]}
+    skip = {"session", "json_out", "force", *PER_FILE_OUTPUTS[command]}
     kw = inspect.Parameter.KEYWORD_ONLY
     params = [inspect.Parameter("sessions", kw, annotation=Sessions)]
     params += [p.replace(kind=kw) for name, p in sig.parameters.items() if name not in skip]
     params += [inspect.Parameter("workers", kw, annotation=Workers, default=None),
                inspect.Parameter("scheduler", kw, annotation=Scheduler, default=None),
                inspect.Parameter("summary_output", kw, annotation=SummaryOut, default=None),
-               inspect.Parameter("batch_json", kw, annotation=BatchJson, default=False)]
+               inspect.Parameter("batch_json", kw, annotation=BatchJson, default=False),
+               inspect.Parameter("force", kw, annotation=BatchForce, default=False)]
     if command == "report":
         params.append(inspect.Parameter("report_dir", kw, annotation=ReportDir,
                                         default=Path("reports")))
@@ -80,10 +85,10 @@ def _batch_command(command: str):
 
 def _run(command: str, options: dict[str, Any], sessions: list[str], workers: int | None,
          scheduler: str | None, summary_output: Path | None, batch_json: bool,
-         report_dir: Path | None = None) -> None:
+         report_dir: Path | None = None, force: bool = False) -> None:
     from imucal.batch.runner import BatchSettings, expand_inputs, report_paths
     from imucal.batch.summary import summarise
-    from imucal.io.output import check_output_folders, check_outputs
+    from imucal.io.output import check_output_folders, check_outputs, same_file
 
     settings = BatchSettings(workers=workers, scheduler_address=scheduler)
     if summary_output is not None and summary_output.suffix.lower() not in (".csv", ".html",
@@ -96,11 +101,16 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         assert report_dir is not None
         reports = report_paths(files, report_dir)
         check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in reports}},
-                      inputs, folders=False)  # the report folder is made just below
-        check_output_folders({"-o": summary_output, "--report-dir": report_dir})
+                      inputs, folders=False, force=force)  # the report folder is made below
+        # an -o inside --report-dir (docs/batch.md: -o reports/index.html) is in the folder
+        # about to be made: only --report-dir's own folder must exist
+        inside = summary_output is not None and same_file(summary_output.parent, report_dir)
+        check_output_folders({"-o": None if inside else summary_output,
+                              "--report-dir": report_dir})
         report_dir.mkdir(exist_ok=True)  # the folder itself, inside one that exists
+        options = {**options, "force": force}  # each file's report and its summary CSV
     else:
-        check_outputs({"-o": summary_output}, inputs)
+        check_outputs({"-o": summary_output}, inputs, force=force)
     doc = _with_progress(command, files, options, settings, reports, quiet=batch_json)
     doc.update(summarise(command, doc["results"]))
     if summary_output is not None:

@@ -34,6 +34,7 @@ from imucal.commands.common import (
     InputPath,
     JsonFlag,
     LogTopic,
+    OutputForce,
     console,
     load_input,
     print_json,
@@ -110,6 +111,7 @@ def calibrate_cmd(
     gyro_range: GyroRange = GYRO_RANGE,
     imu: ImuInstance = None,
     topic: LogTopic = None,
+    force: OutputForce = False,
 ) -> None:
     """Calibrate the accelerometer (bias, scale, non-orthogonality) and the gyro (bias; scale
     and misalignment when the session has moves between poses).
@@ -120,9 +122,10 @@ def calibrate_cmd(
     from imucal.analysis.calibrate import CalibrationSettings, i2cdevlib_offsets
     from imucal.api import calibrate
     from imucal.io.calibration_file import write_calibration
-    from imucal.io.output import atomic_output, check_outputs
+    from imucal.io.output import atomic_output, check_calibration_suffix, check_outputs
 
-    check_outputs({"-o": output}, [session, calibration])
+    check_outputs({"-o": output}, [session, calibration], force=force)
+    check_calibration_suffix("-o", output)
     if method is CalibrationMethod.PREFLIGHT:
         from imucal.commands.preflight import preflight_cmd
 

@@ -96,6 +96,11 @@ RosImuFlag = Annotated[
 JsonFlag = Annotated[
     bool, typer.Option("--json", help="Print exactly one JSON object on stdout, nothing else.")
 ]
+OutputForce = Annotated[
+    bool, typer.Option("--force", help="Replace an existing output file that imucal did not "
+                       "write (a recording is never replaced).")
+]
+"""--force of the analysis commands' outputs (imucal.io.output.check_outputs)."""
 
 
 ACCEL_UNIT = AccelUnitName(DEFAULT_CSV_UNITS.accel_unit)

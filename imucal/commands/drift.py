@@ -26,6 +26,7 @@ from imucal.commands.common import (
     InputPath,
     JsonFlag,
     LogTopic,
+    OutputForce,
     console,
     duration_text,
     load_input,
@@ -58,6 +59,7 @@ def drift_cmd(
     gyro_range: GyroRange = GYRO_RANGE,
     imu: ImuInstance = None,
     topic: LogTopic = None,
+    force: OutputForce = False,
 ) -> None:
     """How much the gyro and accelerometer drift, and how noisy they are.
 
@@ -71,7 +73,7 @@ def drift_cmd(
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.output import atomic_output, check_outputs
 
-    check_outputs({"--kalibr": kalibr}, [session, calibration])
+    check_outputs({"--kalibr": kalibr}, [session, calibration], force=force)
     settings = DriftSettings(clip=ClipSettings(window, clip, basic.value), tau_spacing=tau.value)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic, truth=False)

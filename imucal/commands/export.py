@@ -22,6 +22,7 @@ from imucal.commands.common import (
     ImuInstance,
     InputPath,
     LogTopic,
+    OutputForce,
     load_input,
     status_console,
     warn,
@@ -52,6 +53,7 @@ def export_cmd(
         help="sensor (imucal's frame, the contract) or log: a PX4/ArduPilot log's own FRD "
         "frame (also of a session imported from one), for tools of the flight stack; its "
         "axis columns are ax_frd … gz_frd.")] = "sensor",
+    force: OutputForce = False,
 ) -> None:
     """Write a session's samples as a contract CSV in SI units.
 
@@ -69,7 +71,7 @@ def export_cmd(
             "--reference log is the log's own attitude in fuse/report; export writes the "
             "reference to a file: give a file name such as ref.csv")
     check_outputs({"-o": output, "--reference": reference}, [session, calibration],
-                  writes={"-o": SAMPLES_CSV, "--reference": ATTITUDE_CSV})
+                  writes={"-o": SAMPLES_CSV, "--reference": ATTITUDE_CSV}, force=force)
     if calibration is None and reference is None and frame == "sensor":
         from imucal.io.load import load_session_counts
         from imucal.logs.common import SourceSelection

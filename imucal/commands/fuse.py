@@ -35,6 +35,7 @@ from imucal.commands.common import (
     InputPath,
     JsonFlag,
     LogTopic,
+    OutputForce,
     console,
     load_input,
     load_reference,
@@ -110,6 +111,7 @@ def fuse_cmd(
     gyro_range: GyroRange = GYRO_RANGE,
     imu: ImuInstance = None,
     topic: LogTopic = None,
+    force: OutputForce = False,
 ) -> None:
     """Reconstruct attitude (roll, pitch, yaw) from a recording.
 
@@ -124,7 +126,7 @@ def fuse_cmd(
     from imucal.io.output import ATTITUDE_CSV, atomic_output, check_outputs
 
     check_outputs({"-o": output}, [session, reference, calibration],
-                  writes={"-o": ATTITUDE_CSV})
+                  writes={"-o": ATTITUDE_CSV}, force=force)
     _refuse_inapplicable(method.value, gain=gain, order=order, time_constant=time_constant,
                          form=form, tau=tau, kinematics=kinematics)
     settings = fuse_settings(method.value, gain=gain, order=order, time_constant_s=time_constant,

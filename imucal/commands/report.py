@@ -23,6 +23,7 @@ from imucal.commands.common import (
     ImuInstance,
     InputPath,
     LogTopic,
+    OutputForce,
     console,
 )
 from imucal.errors import ImucalError
@@ -52,6 +53,7 @@ def report_cmd(
     gyro_range: GyroRange = GYRO_RANGE,
     imu: ImuInstance = None,
     topic: LogTopic = None,
+    force: OutputForce = False,
 ) -> None:
     """Write a report of a recording: HTML with plots, or a CSV table.
 
@@ -81,7 +83,7 @@ def report_cmd(
         raise ImucalError("give --attitude or --method, not both")
     check_outputs({"-o": output, "--summary": summary},
                   [session, calibration, attitude, reference],
-                  writes={"-o": SAMPLES_CSV} if suffix == ".csv" else {})
+                  writes={"-o": SAMPLES_CSV} if suffix == ".csv" else {}, force=force)
     if suffix == ".csv" and summary is None and attitude is None and method is None and \
             reference is None and _table_of_counts(session, output, calibration, imu, topic):
         return

@@ -21,6 +21,7 @@ from imucal.commands.common import (
     InputPath,
     JsonFlag,
     LogTopic,
+    OutputForce,
     console,
     load_input,
     print_json,
@@ -77,6 +78,7 @@ def tempcal_cmd(
     gyro_range: GyroRange = 250,
     imu: ImuInstance = None,
     topic: LogTopic = None,
+    force: OutputForce = False,
 ) -> None:
     """Fit the gyro and accelerometer bias against temperature from a still recording through
     a temperature change (a cold start warming up, self-heating, or a heated board).
@@ -112,10 +114,13 @@ def tempcal_cmd(
     for value, flag in ((px4_accel_id, "--px4-accel-id"), (px4_gyro_id, "--px4-gyro-id")):
         if value is not None:
             px4_device_id_param(value, flag)  # refused before the fit, not after
-    from imucal.io.output import atomic_output, check_outputs
+    from imucal.io.output import atomic_output, check_calibration_suffix, check_outputs
 
-    # -o may name the --calibration file it extends (read first, replaced atomically)
-    check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4}, [session])
+    # -o may name the --calibration file it extends (read first, replaced atomically: imucal
+    # wrote it, so no --force is needed)
+    check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4}, [session],
+                  force=force)
+    check_calibration_suffix("-o", output)
     settings = TempcalSettings(order=order, max_order=EXPORT_MAX_ORDER if exporting else 5,
                                bin_width_c=bin_width, min_span_c=min_span,
                                reference_temperature_c=reference_temperature)

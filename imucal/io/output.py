@@ -11,9 +11,12 @@ Two promises (docs/conventions.md §3, "never overwrite or lose recorded data"):
 
 A recording is never written over: a session or flight log (:func:`recording_kind`), and a CSV
 of IMU samples or of attitudes (:func:`csv_table_kind`) unless the command writes that kind of
-CSV and imucal wrote the file (re-running an export). Inputs and outputs that are not regular
-files (a FIFO, a socket, /dev/zero) are refused too (:func:`check_input_file`); /dev/null and the
-process's own standard output stay writable.
+CSV and imucal wrote the file (re-running an export). Any other existing file is replaced only
+when imucal wrote it (:func:`imucal_wrote`: a calibration file's ``format``, a parameter or Kalibr
+file's header comment, a report's title, a summary CSV's header) or with --force: a vehicle's
+parameter dump, a Kalibr camera chain or another tool's JSON is not lost to a typo. Inputs and
+outputs that are not regular files (a FIFO, a socket, /dev/zero) are refused too
+(:func:`check_input_file`); /dev/null and the process's own standard output stay writable.
 """
 
 from __future__ import annotations
@@ -141,6 +144,60 @@ def _written_by_imucal(header: str, names: list[str], rows: list[str]) -> bool:
     return True
 
 
+_OWN_JSON = re.compile(rb'\A\s*\{\s*"format"\s*:\s*"imucal-')
+"""A calibration file (docs/conventions.md §3.3) as imucal writes it: ``"format": "imucal-…"``
+first (else the file is parsed for its ``format``)."""
+_OWN_HTML = re.compile(rb"<title>imucal[ :]")
+"""An HTML report of ``imucal report``, ``imucal batch … -o summary.html`` or ``imucal demo``."""
+_OWN_CSV_HEADERS = (b"source,table,name,axis,value,unit,note\n",  # report --summary
+                    b"source,table,name,axis,value,unit,note\r\n",
+                    b"file,board,ok,error,")  # batch -o summary.csv
+_OWN_COMMENT_LINES = 8
+"""How many leading comment lines may hold the ``imucal`` that marks a parameter or Kalibr file
+(PX4's format puts QGroundControl's own "# Onboard parameters …" line first)."""
+
+
+def imucal_wrote(path: str | Path) -> bool:
+    """Whether the existing file at ``path`` is one imucal's writers make, by its content (any
+    name): a calibration file (``"format": "imucal-…"`` first), a file whose leading ``#``
+    comment lines name imucal (``tempcal --ardupilot`` / ``--px4``, ``drift --kalibr``), an HTML
+    report (``<title>imucal …``), a report's ``--summary`` or a batch's summary CSV (their
+    header). CSVs of samples and attitudes are :func:`csv_table_kind`'s. Reads 64 KiB."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(_SNIFF_BYTES)
+    except OSError:
+        return False
+    if _OWN_JSON.match(head) or head.startswith(_OWN_CSV_HEADERS):
+        return True
+    if head.lstrip()[:1] == b"{":  # a calibration file with its keys in another order
+        return _json_format(path).startswith("imucal-")
+    if head.lstrip()[:1] == b"<":
+        return _OWN_HTML.search(head[:4096]) is not None
+    for line in head.split(b"\n")[:_OWN_COMMENT_LINES]:
+        if not line.startswith(b"#"):
+            break
+        if b"imucal" in line:
+            return True
+    return False
+
+
+def _json_format(path: str | Path) -> str:
+    """The ``format`` of a JSON object file (a calibration file is small: up to 16 MiB read),
+    or ""."""
+    import json
+
+    try:
+        if os.path.getsize(path) > 1 << 24:
+            return ""
+        with open(path, "rb") as f:
+            obj = json.loads(f.read())
+    except (OSError, ValueError):
+        return ""
+    fmt = obj.get("format") if isinstance(obj, dict) else None
+    return fmt if isinstance(fmt, str) else ""
+
+
 def check_input_file(path: str | Path) -> None:
     """Refuse an input that exists but is neither a regular file nor a folder (a ROS 2 bag is
     one): a FIFO would block the reader until something writes to it, and a device such as
@@ -196,7 +253,8 @@ def _writable_special(path: Path, mode: int) -> bool:
 
 def check_outputs(outputs: Mapping[str, str | Path | None],
                   inputs: Iterable[str | Path | None], *, folders: bool = True,
-                  sessions: bool = False, writes: Mapping[str, str] | None = None) -> None:
+                  sessions: bool = False, writes: Mapping[str, str] | None = None,
+                  force: bool = False) -> None:
     """Refuse outputs that are inputs, or that are each other (``outputs``: option name → path;
     ``None`` entries are skipped), inputs and outputs that are not regular files (an output may
     be /dev/null or the process's standard output), an output that would replace a recording (a
@@ -204,7 +262,9 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
     existing file unless --force, :func:`refuse_existing`), an output that is a CSV of IMU
     samples or attitudes (:func:`csv_table_kind`) unless ``writes`` (option name →
     :data:`SAMPLES_CSV` / :data:`ATTITUDE_CSV`) says the option writes that kind and imucal
-    wrote the file, and — with ``folders`` — outputs whose folder does not exist
+    wrote the file, any other non-empty file imucal did not write (:func:`imucal_wrote`)
+    unless ``force`` (the command's --force), and — with ``folders`` — outputs whose folder
+    does not exist
     (:func:`check_output_folders`). Called before any input is read, so the error is the only
     thing printed. Raises ImucalError naming the problem and the fix."""
     ins = [Path(p) for p in inputs if p is not None]
@@ -241,6 +301,7 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
                               "one; choose another output name (nothing was written)")
         table = csv_table_kind(out) if out.is_file() else None
         if table is None:
+            _refuse_foreign(name, out, force)
             continue
         what, ours = table
         if not ours:
@@ -257,6 +318,37 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
                 "another output name (nothing was written)")
     if folders:
         check_output_folders(outputs)
+
+
+def _refuse_foreign(name: str, out: Path, force: bool) -> None:
+    """Refuse to replace a non-empty regular file imucal did not write, unless ``force``."""
+    if force or not out.is_file() or is_own_stdout(out):
+        return
+    try:
+        size = out.stat().st_size
+    except OSError:
+        return
+    if size == 0 or imucal_wrote(out):  # an empty file holds nothing to lose
+        return
+    raise ImucalError(f"{name} {out} already exists ({size:,} bytes) and imucal did not write "
+                      "it; choose another name, or add --force to replace it (nothing was "
+                      "written)")
+
+
+CALIBRATION_SUFFIXES = (".json",)
+"""What a calibration file's name ends in (it is JSON, docs/conventions.md §3.3)."""
+
+
+def check_calibration_suffix(name: str, path: str | Path | None) -> None:
+    """Refuse a calibration output not named .json, as ``report -o`` refuses a name that is not
+    .html or .csv: ``calibrate -o notes.txt`` is a typo more often than a wish. A device or this
+    process's standard output (``-o /dev/stdout``) is written as it is."""
+    if path is None or Path(path).suffix.lower() in CALIBRATION_SUFFIXES:
+        return
+    if _is_special(Path(path)) or is_own_stdout(path) or str(path).startswith("/dev/"):
+        return
+    raise ImucalError(f"{name} {path}: a calibration file is JSON; give a name ending in .json "
+                      "(nothing was written)")
 
 
 def check_output_folders(outputs: Mapping[str, str | Path | None]) -> None:
