@@ -37,7 +37,7 @@ import contextlib
 import functools
 import os
 import types
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextvars import ContextVar
 from typing import Any
 
@@ -123,6 +123,34 @@ def njit(*args, **kwargs):
     return lambda f: LazyKernel(f, args, kwargs)
 
 
+@contextlib.contextmanager
+def on_compile(callback: Callable[[], None]) -> Iterator[None]:
+    """Within: ``callback()`` once, when numba starts compiling a kernel — not when it loads
+    one from its cache, nor when the kernel is compiled already in this process (numba's
+    ``numba:compile`` event, which its cache hits do not raise). For a notice such as the live
+    view's "compiling …" that is true only when there is compiling to wait for (session 5, N4:
+    a timer said it whenever loading took long on a busy machine)."""
+    try:
+        from numba.core import event
+    except ImportError:  # pragma: no cover - numba is a dependency
+        yield
+        return
+    called = False
+
+    class _Notice(event.Listener):
+        def on_start(self, ev) -> None:
+            nonlocal called
+            if not called:
+                called = True
+                callback()
+
+        def on_end(self, ev) -> None:
+            pass
+
+    with event.install_listener("numba:compile", _Notice()):
+        yield
+
+
 def __getattr__(name: str) -> Any:
     if name == "prange":
         try:
@@ -133,4 +161,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(name)
 
 
-__all__ = ["LazyKernel", "njit", "plain_below", "prange"]  # noqa: F822 - prange by __getattr__
+__all__ = ["LazyKernel", "njit", "on_compile", "plain_below", "prange"]  # noqa: F822 - prange by __getattr__

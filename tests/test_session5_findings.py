@@ -72,3 +72,81 @@ def test_fuse_words_what_it_scored_against(tmp_path):
     human = run_here("fuse", ulog, "--reference", "log").stdout
     assert ("inclination RMSE against sample_log_small.ulg's own attitude estimate: "
             in human) and "ground truth" not in human
+
+
+KERNEL_MODULE = '''
+from imucal._numba import njit
+
+@njit(cache=True)
+def _twice(x):
+    return _add(x, x)
+
+@njit(cache=True)
+def _add(a, b):
+    return a + b
+'''
+
+PROBE = '''
+import sys
+sys.path.insert(0, sys.argv[1])
+from imucal._numba import on_compile
+import probe_kernels
+seen = []
+with on_compile(lambda: seen.append(1)):
+    assert probe_kernels._twice(2.0) == 4.0
+    assert probe_kernels._twice(3.0) == 6.0   # compiled already in this process
+print(len(seen))
+'''
+
+
+def test_on_compile_fires_once_when_numba_compiles_never_on_a_cache_hit(tmp_path):
+    """N4: the live view's "compiling …" came from a 2 s timer, so a busy machine loading the
+    filter from numba's cache was told it compiled. on_compile hears numba's own compile event:
+    a kernel (and the one it calls) not in the cache → once; the same kernels in a second
+    process, loaded from the cache → never. Fresh processes: the cache across them is the
+    point."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    (tmp_path / "probe_kernels.py").write_text(KERNEL_MODULE)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("IMUCAL_JIT", None)
+
+    def probe() -> str:
+        return subprocess.run([sys.executable, "-c", PROBE, str(tmp_path)], env=env,
+                              capture_output=True, text=True, check=True).stdout.strip()
+
+    assert probe() == "1"  # compiled: the notice once, for both kernels
+    assert probe() == "0"  # loaded from numba's cache: no notice
+
+
+def test_live_prints_compiling_only_when_it_compiles(monkeypatch, capsys):
+    """N4: a prepare() that takes 2.5 s without compiling (a busy machine loading the cache)
+    prints nothing; one during which numba compiles prints the notice once."""
+    import time
+
+    import numpy as np
+
+    from imucal._numba import njit
+    from imucal.commands import _live
+    from imucal.live import server
+
+    monkeypatch.setattr(server, "prepare", lambda: time.sleep(2.5))
+    _live.settings("127.0.0.1", 0)
+    assert "compiling" not in capsys.readouterr().out
+
+    @njit(cache=False)
+    def fresh(x):  # never compiled before: numba compiles it
+        return x * 3.0
+
+    def compiling_prepare() -> None:
+        assert fresh(np.float64(2.0)) == 6.0
+        assert fresh(np.float64(3.0)) == 9.0
+
+    monkeypatch.setattr(server, "prepare", compiling_prepare)
+    _live.settings("127.0.0.1", 0)
+    out = capsys.readouterr().out
+    assert out.count("compiling the live view's attitude filter") == 1

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import threading
 from typing import Annotated
 
 import typer
 
+from imucal._numba import on_compile
 from imucal.commands.common import console, warn
 
 LivePort = Annotated[int, typer.Option("--live-port", help="TCP port of the live view (0: any "
@@ -24,18 +24,17 @@ def settings(host: str, port: int):
 
     s = LiveSettings(host=host, port=port)
     s.validate()
-    # the first --live after installing compiles the filter (tens of seconds, once): say so
-    # when it takes a while, so that a silent start does not look like a hang
-    notice = threading.Timer(2.0, lambda: console.print(
-        "compiling the live view's attitude filter (the first --live after installing; "
-        "once) …"))
-    notice.daemon = True
-    notice.start()
-    try:
+    # a filter not in numba's cache yet (the first --live after installing) is compiled: tens
+    # of seconds, said so that a silent start does not look like a hang; only when numba does
+    # compile (loading it from the cache, however long a busy machine takes, is not)
+    with on_compile(lambda: console.print(COMPILING)):
         prepare()
-    finally:
-        notice.cancel()
     return s
+
+
+COMPILING = ("compiling the live view's attitude filter (not in numba's cache yet: tens of "
+             "seconds) …")
+"""What --live prints when numba compiles the live filter (:func:`imucal._numba.on_compile`)."""
 
 
 def start(config, s, **kw):
