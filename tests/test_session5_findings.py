@@ -150,3 +150,16 @@ def test_live_prints_compiling_only_when_it_compiles(monkeypatch, capsys):
     _live.settings("127.0.0.1", 0)
     out = capsys.readouterr().out
     assert out.count("compiling the live view's attitude filter") == 1
+
+
+def test_a_long_simulate_writes_only_its_result_line_to_stdout(tmp_path, monkeypatch):
+    """N6: a simulation long enough for the progress display began stdout with "\\n" when stdout
+    was not a terminal (Rich's display stopping). Progress goes to stderr, and only on a
+    terminal: here (neither is one) stdout is the one result line, stderr empty. The threshold
+    lowered so that 5 s of samples take the progress path a 2000 s simulation takes."""
+    from imucal.commands import simulate
+
+    monkeypatch.setattr(simulate, "PROGRESS_SAMPLES", 0)
+    r = run_here("simulate", "static", "--duration", "5", "-o", tmp_path / "s.mcap")
+    assert r.stdout.startswith("wrote ") and r.stdout.count("\n") == 1, repr(r.stdout[:80])
+    assert r.stderr == ""

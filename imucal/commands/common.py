@@ -36,6 +36,13 @@ console = _Console(highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, highlight=False)
 
 
+def progress_shown() -> bool:
+    """Whether a progress display is drawn: on standard error, and only when it is a terminal.
+    Rich's display, on a stream that is not one, still writes a line break when it stops (a
+    long `simulate` piped began its stdout with "\n", session 5 N6); stdout holds results only."""
+    return err_console.is_terminal
+
+
 def status_console(*outputs: Path | str | None) -> Console:
     """Where a command prints what it wrote: standard error when one of its outputs is the
     standard output (`-o /dev/stdout | mcap info -`), whose bytes are then the output's alone;

@@ -25,6 +25,8 @@ from imucal.commands.common import (
     LogTopic,
     OutputForce,
     console,
+    err_console,
+    progress_shown,
 )
 from imucal.errors import ImucalError
 
@@ -288,7 +290,8 @@ def demo_cmd(
              "fuse (complementary 0.95, smoother)", "gain sweep",
              "reports"]
     with Progress(TextColumn("{task.description:38s}"), BarColumn(), TextColumn(
-            "{task.completed}/{task.total}"), TimeElapsedColumn(), console=console) as prog:
+            "{task.completed}/{task.total}"), TimeElapsedColumn(), console=err_console,
+            disable=not progress_shown()) as prog:
         task = prog.add_task("starting", total=len(steps))
 
         def step(i):

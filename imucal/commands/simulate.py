@@ -9,7 +9,13 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from imucal.commands.common import CompressionOption, RosImuFlag, status_console
+from imucal.commands.common import (
+    CompressionOption,
+    RosImuFlag,
+    err_console,
+    progress_shown,
+    status_console,
+)
 from imucal.session.compression import Compression
 from imucal.sim.scenarios import Scenario
 
@@ -92,8 +98,8 @@ def simulate_cmd(
     )
     sim = simulate(settings)
     with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
-                  TimeRemainingColumn(), console=status_console(output), transient=True,
-                  disable=sim.n_out < 200_000) as progress:
+                  TimeRemainingColumn(), console=err_console, transient=True,
+                  disable=sim.n_out < PROGRESS_SAMPLES or not progress_shown()) as progress:
         task = progress.add_task(scenario_name, total=sim.n_out)
         with atomic_output(output) as tmp:
             n = sim.write(tmp, compression=Compression(compression).mcap_name,
@@ -106,6 +112,10 @@ def simulate_cmd(
         f"±{cfg.gyro_range_dps} deg/s, DLPF {cfg.dlpf_cfg}), "
         f"{len(sim.pose_annotations())} pose annotation(s), ground truth included"
     )
+
+
+PROGRESS_SAMPLES = 200_000
+"""A simulation this long or longer shows its progress (on a terminal's stderr)."""
 
 
 def register(app: typer.Typer) -> None:
