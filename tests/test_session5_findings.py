@@ -163,3 +163,32 @@ def test_a_long_simulate_writes_only_its_result_line_to_stdout(tmp_path, monkeyp
     r = run_here("simulate", "static", "--duration", "5", "-o", tmp_path / "s.mcap")
     assert r.stdout.startswith("wrote ") and r.stdout.count("\n") == 1, repr(r.stdout[:80])
     assert r.stderr == ""
+
+
+def test_info_of_a_flight_log_never_cuts_the_topic(monkeypatch):
+    """N5: at 80 columns info's IMU sources table printed the topic as "sensor…" (the value
+    --topic needs). Now each topic is whole and no cell or header is cut ("…"); the less
+    important columns are left out first (duration, then temperature, …), and the table says
+    which; at 200 columns all eight are there."""
+    from conftest import SHARED_DATA
+
+    ulog = SHARED_DATA / "flight_logs" / "sample_log_small.ulg"
+    topics = {s["names"][0] if len(s["names"]) == 1 else "+".join(s["names"])
+              for s in json.loads(run_here("info", ulog, "--json").stdout)["log"]["sources"]}
+    assert "sensor_combined" in topics and len(max(topics, key=len)) > 20
+    for width in (80, 60, 200):
+        monkeypatch.setenv("COLUMNS", str(width))
+        out = run_here("info", ulog).stdout
+        table = out[out.index("IMU sources"):]
+        lines = table.splitlines()
+        assert "…" not in table, table
+        assert all(len(line) <= width for line in lines), table
+        for topic in topics:
+            assert f"│ {topic} " in table
+        assert "│ sensor_combined ◀" in table
+        header = next(line for line in lines if line.startswith("┃ topic"))
+        if width == 200:
+            assert all(c in header for c in ("duration, s", "temperature", "device"))
+            assert "left out" not in table
+        else:
+            assert "duration, s" not in header and "left out at this width: duration, s" in table

@@ -150,20 +150,64 @@ def _known(setting: int) -> str:
     return "unknown" if setting < 0 else str(setting)
 
 
+SOURCE_COLUMNS = ("topic", "instance", "samples", "rate, Hz", "duration, s", "gaps",
+                  "temperature", "device")
+DROPPED_FIRST = ("duration, s", "temperature", "device", "gaps")
+"""The sources table's columns left out, in this order, while it is wider than the terminal:
+the topic (what --topic takes) and the values --imu and the choice between sources need are
+never cut (session 5, N5: at 80 columns the topic read "sensor…")."""
+
+
 def _print_sources(log: dict) -> None:
-    t = Table(title="IMU sources (--topic / --imu select one; ◀ read)", title_justify="left")
-    for col in ("topic", "instance", "samples", "rate, Hz", "duration, s", "gaps",
-                "temperature", "device"):
-        t.add_column(col, justify="left" if col in ("topic", "device") else "right")
     chosen = log["source"]
+    rows = []
     for s in log["sources"]:
         mark = " ◀" if s == chosen else ""
-        t.add_row("+".join(s["names"]) + mark, "-" if s["instance"] is None else
-                  str(s["instance"]), str(s["samples"]),
-                  "-" if s["rate_hz"] is None else f"{s['rate_hz']:.1f}",
-                  f"{s['duration_s']:.2f}", str(s["gaps"]), "yes" if s["temperature"] else "no",
-                  s["device_id"] or "-")
+        rows.append(dict(zip(SOURCE_COLUMNS, (
+            "+".join(s["names"]) + mark, "-" if s["instance"] is None else str(s["instance"]),
+            str(s["samples"]), "-" if s["rate_hz"] is None else f"{s['rate_hz']:.1f}",
+            f"{s['duration_s']:.2f}", str(s["gaps"]), "yes" if s["temperature"] else "no",
+            s["device_id"] or "-"), strict=True)))
+    columns = list(SOURCE_COLUMNS)
+    t = _sources_table(columns, rows)
+    for col in DROPPED_FIRST:
+        if _narrowest(t) <= console.width:
+            break
+        columns.remove(col)
+        t = _sources_table(columns, rows)
+    if _narrowest(t) > console.width:  # narrower still: the other columns fold, the topic not
+        t = _sources_table(columns, rows, fold=True)
     console.print(t)
+    if len(columns) < len(SOURCE_COLUMNS):
+        left = [c for c in SOURCE_COLUMNS if c not in columns]
+        console.print(f"(left out at this width: {'; '.join(left)}; `--json` has them)",
+                      soft_wrap=False)
+
+
+def _narrowest(t: Table) -> int:
+    """The width of a table of whole (no_wrap) cells: its longest line drawn without a width
+    limit (Rich's measurement undercounts what it then draws)."""
+    import io
+
+    from rich.console import Console
+
+    drawn = io.StringIO()
+    Console(file=drawn, width=1 << 16, color_system=None).print(t, crop=False)
+    return max(map(len, drawn.getvalue().splitlines()), default=0)
+
+
+def _sources_table(columns: list[str], rows: list[dict], fold: bool = False) -> Table:
+    """The IMU sources, the columns given: no value or header cut or folded (no_wrap; each
+    column as wide as its widest); ``fold``: the columns but the topic folded, never cut."""
+    t = Table(title="IMU sources (--topic / --imu select one; ◀ read)", title_justify="left")
+    for col in columns:
+        whole = col == "topic" or not fold
+        t.add_column(col, justify="left" if col in ("topic", "device") else "right",
+                     no_wrap=whole, overflow="fold",
+                     min_width=max([len(r[col]) for r in rows] + [len(col)]) if whole else 1)
+    for r in rows:
+        t.add_row(*(escape(r[c]) for c in columns))
+    return t
 
 
 def register(app) -> None:
