@@ -547,3 +547,66 @@ def test_a_recording_too_short_is_named_so_not_moving(tmp_path):
     np.savetxt(p, rows, delimiter=",", header="t,ax,ay,az,gx,gy,gz", comments="")
     assert_one_line_error(run_here("calibrate", p, check=False),
                           "does not start still: the sensor moves after")
+
+
+G_TRUE = np.radians(np.array([[0.02, 0.08, -0.05], [-0.1, 0.01, 0.06], [0.04, -0.07, 0.03]])) / 9.81
+"""A g-sensitivity of the MPU-6050's datasheet size (≈ 0.1 deg/s per g), rad/s per m/s²."""
+
+
+def test_gyro_g_sensitivity_is_found_and_its_bias_sigma_covers(tmp_path):
+    """Simulated captures (14 poses, default noise with random walk) with a gyro that reads
+    G·a more at rest: the F test accepts the term on every axis, G is within 4σ of truth and
+    the bias (the intercept) within 4σ; without the term it is not accepted (today's σ)."""
+    z, zg = [], []
+    for seed in range(6):
+        path = tmp_path / f"g_{seed}.mcap"
+        simulate(SimSettings(scenario="multi-position", seed=seed, poses=14, samples_per_pose=200,
+                             warmup_c=0.0)).write(path)
+        d = load_imu(path)
+        tp = d.truth_params
+        st = CalibrationSettings(latitude_deg=tp["latitude_deg"], height_m=tp["height_m"])
+        assert calibrate(d, st).gyro_g_sensitivity is None
+        a_cal = (d.accel - tp["accel_bias"]) @ np.linalg.inv(np.array(tp["accel_T"])).T
+        r = calibrate(replace(d, gyro=d.gyro + a_cal @ G_TRUE.T), st)
+        gs = r.gyro_g_sensitivity
+        assert gs is not None and gs.accepted.all(), seed
+        zg.append(((gs.matrix - G_TRUE) / gs.sigma).ravel())
+        z.append((r.gyro_bias - np.array(tp["gyro_bias"])) / r.gyro_bias_sigma)
+        out = r.to_json()["gyro"]["g_sensitivity"]
+        assert np.allclose(out["matrix"], gs.matrix) and out["accepted"] == [True] * 3
+    assert np.abs(np.concatenate(zg)).max() < 4.0, zg
+    assert np.abs(np.concatenate(z)).max() < 4.0, z
+
+
+@needs_shared
+def test_xsens_gyro_bias_sigma_is_what_held_out_poses_show():
+    """imu_tk's Xsens capture (44 poses): the still gyro means depend on orientation (p < 1e-15
+    on every axis); after G·a the bias 1σ is < 0.02 deg/s (0.25–0.49 read as random walk), and
+    the bias from the first half of the poses agrees with that from the second half within
+    3σ (their σ combined) — a check without truth."""
+    from imucal.algo.gyro_calibration import gyro_bias
+
+    acc = np.loadtxt(XSENS / "xsens_acc.mat")
+    gyr = np.loadtxt(XSENS / "xsens_gyro.mat")
+    n = min(len(acc), len(gyr))
+    d = ImuData(t=acc[:n, 0] - acc[0, 0], accel=(acc[:n, 1:] - 32768) / 414.5,
+                gyro=(gyr[:n, 1:] - 32768) / 4772, temp=None, rate_hz=100.0, source="csv",
+                name="xsens")
+    r = calibrate(d, CalibrationSettings(gravity_mps2=9.81744))
+    gs = r.gyro_g_sensitivity
+    assert gs is not None and gs.accepted.all() and gs.p_value.max() < 1e-15
+    dps_per_g = np.degrees(np.abs(gs.matrix).max(axis=1)) * 9.81
+    assert np.all((0.05 < dps_per_g) & (dps_per_g < 0.3)), dps_per_g
+    assert np.degrees(r.gyro_bias_sigma).max() < 0.02
+    ivs = r.intervals
+    ups = [(iv.accel_mean - r.accel_bias) @ r.accel_matrix.T for iv in ivs]
+    t_mid = np.array([d.t[iv.start] for iv in ivs])
+    half = t_mid < np.median(t_mid)
+    parts = []
+    for sel in (half, ~half):
+        k = np.flatnonzero(sel)
+        parts.append(gyro_bias([d.gyro[ivs[i].start:ivs[i].stop] for i in k],
+                               [ups[i] for i in k], None, t_mid=t_mid[k], gravity_mps2=9.81744))
+    assert all(p.g_sensitivity is not None for p in parts)
+    z = (parts[0].bias - parts[1].bias) / np.hypot(parts[0].sigma, parts[1].sigma)
+    assert np.abs(z).max() < 3.0, z

@@ -50,12 +50,79 @@ class GyroBias:
     """I×3 clipped means of each interval, Earth rate removed."""
     earth_rate_removed: str
     """"none", "vertical" or "full"."""
+    g_sensitivity: GSensitivity | None = None
+    """The orientation-dependent part of the still readings, when the poses show one."""
+
+
+G_SENS_P = 1e-3
+"""Significance at which a g-sensitivity term is accepted (F test against the constant bias,
+Bonferroni over the three axes: each axis at G_SENS_P / 3)."""
+G_SENS_MIN_POSES = 10
+"""Poses needed to test a g-sensitivity term (4 parameters per axis, ≥ 6 degrees of freedom)."""
+G_SENS_MIN_SPREAD = 0.3
+"""Smallest spread of the poses' up vectors (root of the least eigenvalue of their covariance)
+for which the three g-sensitivity directions are told apart."""
+
+
+@dataclass
+class GSensitivity:
+    """At rest the gyro reads bias + matrix @ a (a the calibrated accelerometer reading, m/s²):
+    the linear g-sensitivity of MEMS gyros (datasheets: ≈ 0.1 deg/s per g). Rows of axes whose
+    test failed are zero (their bias is the plain weighted mean there)."""
+
+    matrix: np.ndarray
+    """3×3, rad/s per m/s²."""
+    sigma: np.ndarray
+    """3×3 1σ of ``matrix``."""
+    p_value: np.ndarray
+    """Per gyro axis: the F test's p value against a constant bias."""
+    accepted: np.ndarray
+    """Per gyro axis: p below :data:`G_SENS_P` / 3."""
+    residual_rms: np.ndarray
+    """Per axis: RMS of the pose means about the fitted bias + G·a, rad/s (n − 4 dof)."""
+    design_cov: np.ndarray
+    """3×3: the G block of (XᵀX)⁻¹ (X = [1, a] per pose); times residual_rms² per axis, the
+    covariance of that axis' row of G."""
+
+
+def g_sensitivity_fit(pose_means: np.ndarray, specific_force: np.ndarray) -> GSensitivity | None:
+    """Test, per axis, the pose means against bias + G·a (ordinary least squares: each pose
+    one observation, its scatter dominated by what is not white noise) with an F test against
+    a constant. None when there are too few poses or their orientations do not span space."""
+    m = np.asarray(pose_means, float)
+    f = np.asarray(specific_force, float)
+    n = len(m)
+    if n < G_SENS_MIN_POSES:
+        return None
+    fc = f - f.mean(axis=0)
+    g = float(np.mean(np.linalg.norm(f, axis=1)))
+    if g <= 0 or np.sqrt(max(np.linalg.eigvalsh(fc.T @ fc / n)[0], 0.0)) < G_SENS_MIN_SPREAD * g:
+        return None
+    from scipy.special import fdtrc
+
+    x = np.column_stack([np.ones(n), f])
+    coef, *_ = np.linalg.lstsq(x, m, rcond=None)
+    res = m - x @ coef
+    rss1 = (res ** 2).sum(axis=0)
+    rss0 = ((m - m.mean(axis=0)) ** 2).sum(axis=0)
+    dof = n - 4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stat = np.where(rss1 > 0, (rss0 - rss1) / 3.0 / (rss1 / dof), np.inf)
+    p = np.array([float(fdtrc(3, dof, s)) if np.isfinite(s) else 0.0 for s in stat])
+    accepted = p < G_SENS_P / 3.0
+    cov_g = np.linalg.inv(x.T @ x)[1:, 1:]
+    s2 = rss1 / dof
+    sig = np.sqrt(np.outer(s2, np.diag(cov_g)))
+    mat = np.where(accepted[:, None], coef[1:].T, 0.0)
+    return GSensitivity(mat, np.where(accepted[:, None], sig, 0.0), p, accepted,
+                        np.sqrt(s2), cov_g)
 
 
 def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
               latitude_deg: float | None, heading_deg: float | None = None,
               clip: ClipSettings = DEFAULT_CLIP, dtemp: np.ndarray | None = None,
-              t_mid: np.ndarray | None = None) -> GyroBias:
+              t_mid: np.ndarray | None = None,
+              gravity_mps2: float | None = None) -> GyroBias:
     """Bias (rad/s) from still intervals: each interval's clipped mean minus the Earth rate it
     sees (when the latitude is known), combined weighted by length. ``dtemp``: each interval's
     mean temperature minus their weighted mean (°C), where the bias then holds; ``t_mid``: each
@@ -73,7 +140,16 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
     steadily they cannot be told from a drift (both grow with time), and a drift mistaken for
     temperature would leave σ far too small; spread over many steps they add little. Without
     ``t_mid`` (or with fewer than 4 poses): twice the pose means' scatter beyond (1) and (2)
-    (a random walk's values scatter about their mean by q²T/6)."""
+    (a random walk's values scatter about their mean by q²T/6).
+
+    g-sensitivity (with ``ups`` and ``gravity_mps2``): the still readings of a MEMS gyro
+    depend on its orientation (bias + G·a, a = g·up the specific force); read as wander, that
+    orientation-dependent scatter between neighbouring poses inflates (3) many times over.
+    With :data:`G_SENS_MIN_POSES` poses or more spanning space, :func:`g_sensitivity_fit` tests
+    the term per axis; where it is accepted the bias is the intercept (the reading at zero
+    specific force: the weighted mean minus G·ā), its 1σ comes from the pose means' residuals
+    about bias + G·a — a per-pose scatter and a random walk told apart by their variogram
+    (:func:`residual_variogram`) — plus G's uncertainty at ā."""
     means, sigmas, weights = [], [], []
     for k, g in enumerate(gyro_intervals):
         m, s = clipped_mean(g, clip)
@@ -103,9 +179,58 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
     elif len(w) >= 3:
         s2 = (w[:, None] * (pose_means - bias) ** 2).sum(axis=0) / (1.0 - (w ** 2).sum())
         wander2 = 2.0 * np.maximum(0.0, s2 - w @ sig_i ** 2 - earth2)
+    gs = None
+    if ups is not None and gravity_mps2 is not None:
+        f = gravity_mps2 * np.array([np.asarray(u, float) / np.linalg.norm(u) for u in ups])
+        gs = g_sensitivity_fit(pose_means, f)
+        if gs is not None and gs.accepted.any():
+            acc = gs.accepted
+            f_bar = w @ f
+            resid = pose_means - f @ gs.matrix.T
+            bias = np.where(acc, w @ resid, bias)
+            n = len(w)
+            wander_g = np.zeros(3)
+            iid2 = np.zeros(3)
+            if t_mid is not None:
+                iid2, q2 = residual_variogram(resid, np.asarray(t_mid, float),
+                                              sig_i ** 2 + earth_i, n - 4)
+                tt = np.asarray(t_mid, float)
+                wander_g = q2 * float(tt.max() - tt.min()) / 3.0
+            else:
+                s2 = (w[:, None] * (resid - w @ resid) ** 2).sum(axis=0) / (1.0 - (w ** 2).sum())
+                iid2 = np.maximum(0.0, s2 * n / (n - 4) - w @ sig_i ** 2 - earth2)
+            wander_g = wander_g + (w ** 2).sum() * iid2
+            g_part = gs.residual_rms ** 2 * float(f_bar @ gs.design_cov @ f_bar)
+            wander2 = np.where(acc, wander_g + g_part, wander2)
+        else:
+            gs = None
     sigma = np.sqrt(white2 + earth2 + wander2)
     mode = "none" if latitude_deg is None else ("full" if heading_deg is not None else "vertical")
-    return GyroBias(bias, sigma, pose_means, mode)
+    return GyroBias(bias, sigma, pose_means, mode, gs)
+
+
+def residual_variogram(resid: np.ndarray, t_mid: np.ndarray, known2: np.ndarray,
+                       dof: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis (τ², q²) of pose residuals modelled as a per-pose scatter of variance τ²
+    (placement, what G·a leaves) plus a random walk of rate q² (rad²/s³): the variogram
+    ½E[(r_j − r_i)²] = τ² + (σ_i² + σ_j²)/2 + q²·|t_j − t_i|/2, fitted over all pairs by
+    non-negative least squares (``known2``: n×3 per-pose variances known already — white
+    noise, Earth rate; ``dof``: the residuals' degrees of freedom, whose loss is scaled back).
+    Consecutive increments alone read an independent per-pose scatter as a random walk and
+    extrapolate it over the span (≈ √n times too wide)."""
+    from scipy.optimize import nnls
+
+    n = len(resid)
+    i, j = np.triu_indices(n, 1)
+    dt = np.abs(t_mid[j] - t_mid[i])
+    a = np.column_stack([np.ones(len(i)), dt / 2.0])
+    tau2, q2 = np.zeros(3), np.zeros(3)
+    for k in range(3):
+        y = 0.5 * (resid[j, k] - resid[i, k]) ** 2 * n / max(dof, 1) \
+            - 0.5 * (known2[i, k] + known2[j, k])
+        x, _ = nnls(a, y)
+        tau2[k], q2[k] = x
+    return tau2, q2
 
 
 def earth_rate_left_per_pose(ups: list[np.ndarray] | None, latitude_deg: float | None,

@@ -19,7 +19,7 @@ from imucal.algo import gravity as grav
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
-from imucal.algo.gyro_calibration import fit_gyro_rotations, gyro_bias
+from imucal.algo.gyro_calibration import GSensitivity, fit_gyro_rotations, gyro_bias
 from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION as DEFAULT_CALIBRATION
 from imucal.analysis.calibrate_settings import DEFAULT_WINDOW_S
 from imucal.analysis.calibrate_settings import METHODS as METHODS
@@ -91,6 +91,8 @@ class CalibrationResult:
     reference_temperature_c: float | None = None
     """Temperature at which the biases hold (the poses' weighted mean), °C."""
     gyro_reason: str = ""
+    gyro_g_sensitivity: GSensitivity | None = None
+    """The gyro's g-sensitivity, when the poses show one (gyro bias = its intercept)."""
 
     def calibration(self) -> Calibration:
         """The result as the calibration file holds it (:mod:`imucal.io.calibration_file`)."""
@@ -125,6 +127,7 @@ class CalibrationResult:
             accel_between_pose_sigma_mps2=None if self.multi_fit is None
             else self.multi_fit.between_pose_sigma,
             gyro_reason=self.gyro_reason,
+            gyro_g_sensitivity=_g_sensitivity_json(self.gyro_g_sensitivity),
             initial_still_s=self.init_still_s,
         )
         return Calibration(self.accel_bias, self.accel_matrix, self.gyro_bias, self.gyro_matrix,
@@ -134,6 +137,18 @@ class CalibrationResult:
     def to_json(self) -> dict:
         """The calibration file object (docs/conventions.md §3.3) with imucal's extra keys."""
         return calibration_file.to_json(self.calibration())
+
+
+def _g_sensitivity_json(gs: GSensitivity | None) -> dict | None:
+    """``gyro.g_sensitivity`` of the calibration file (docs/conventions.md §3.3)."""
+    if gs is None:
+        return None
+    return {"model": "still gyro = bias + matrix @ a (a: calibrated accelerometer, m/s^2); "
+                     "not applied by the calibration model",
+            "matrix": gs.matrix.tolist(), "matrix_sigma": gs.sigma.tolist(),
+            "unit": "rad/s per m/s^2",
+            "p_value": gs.p_value.tolist(), "accepted": gs.accepted.tolist(),
+            "residual_rms": gs.residual_rms.tolist()}
 
 
 def resolve_gravity(settings: CalibrationSettings) -> tuple[float, str]:
@@ -320,7 +335,7 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float) -> 
 
 
 def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
-               settings: CalibrationSettings, warnings: list[str]):
+               settings: CalibrationSettings, warnings: list[str], g: float | None = None):
     dtemp = None
     if data.temp is not None:
         tm = np.array([float(np.mean(data.temp[iv.start:iv.stop])) for iv in ivs])
@@ -329,7 +344,8 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
             dtemp = tm - w @ tm / w.sum()
     gb = gyro_bias([data.gyro[iv.start:iv.stop] for iv in ivs], ups, settings.latitude_deg,
                    settings.heading_deg, settings.clip, dtemp,
-                   np.array([0.5 * (data.t[iv.start] + data.t[iv.stop - 1]) for iv in ivs]))
+                   np.array([0.5 * (data.t[iv.start] + data.t[iv.stop - 1]) for iv in ivs]),
+                   gravity_mps2=g)
     if settings.heading_deg is not None and len(ivs) > 1:
         warnings.append("--heading applies the horizontal Earth rate to every pose: right only "
                         "if no pose was turned about the vertical")
@@ -536,7 +552,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
     up_dirs = [u / np.linalg.norm(u) for u in ups_g]
     if accel_only:
         raise _AccelPartPassed
-    gb, gyro = _gyro_part(data, ivs, up_dirs, settings, warnings)
+    gb, gyro = _gyro_part(data, ivs, up_dirs, settings, warnings, g)
     return CalibrationResult(
         method=method, gravity=g, gravity_source=g_source, intervals=ivs,
         interval_source=iv_source, multiplier=mult, accel_bias=bias, accel_matrix=matrix,
@@ -550,6 +566,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
         accel_model=accel_model, model_reason=model_reason, model_advice=advice,
         model_candidates=candidates, init_still_s=det.init_still_s,
         reference_temperature_c=t_ref, gyro_reason=gyro["reason"],
+        gyro_g_sensitivity=gb.g_sensitivity,
     )
 
 

@@ -85,6 +85,9 @@ class CalibrationDetails:
     accel_between_pose_sigma_mps2: float | None = None
     """Scatter of the pose means beyond the noise floor (bias drift, placement)."""
     gyro_reason: str = ""
+    gyro_g_sensitivity: dict | None = None
+    """The gyro's g-sensitivity (``gyro.g_sensitivity``, docs/conventions.md §3.3) when the
+    poses showed one; written only then."""
     initial_still_s: float | None = None
     """Still start the detector threshold came from, s."""
 
@@ -195,6 +198,8 @@ def to_json(cal: Calibration) -> dict[str, Any]:
         "rotation_residual_rms": d.gyro_rotation_residual_rms_rads,
         "reason": d.gyro_reason,
     }
+    if d.gyro_g_sensitivity is not None:
+        obj["gyro"]["g_sensitivity"] = d.gyro_g_sensitivity
     obj.update({
         "poses": len(d.intervals),
         "samples": d.samples,
