@@ -134,7 +134,8 @@ def test_values_typer_leaves_as_they_are_skip_pydantic_with_typers_results():
             "print('pydantic' in sys.modules, file=sys.stderr)")
     for args, loads in ((["info", str(FLIGHT), "--json"], "False"),
                         (["fuse", str(FLIGHT), "--json"], "False"),
-                        (["info", str(FLIGHT), "--accel-range", "4", "--json"], "True")):
+                        # a number given (its default: a session refuses another range)
+                        (["info", str(FLIGHT), "--accel-range", "2", "--json"], "True")):
         proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True,
                               text=True, timeout=300, check=True)
         assert json.loads(proc.stdout)["samples"] > 0

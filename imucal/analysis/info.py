@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import ImuData, from_session
-from imucal.io.load import is_session_file, load_imu
+from imucal.io.load import check_options_apply, is_session_file, load_imu
 from imucal.io.output import check_input_file
 from imucal.logs import log_kind
 from imucal.logs.common import SourceSelection
@@ -41,6 +42,10 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                 "has_log_attitude": data.log_reference_q is not None, "notes": data.notes,
                 "mean_rate_hz": (data.n - 1) / data.duration_s if data.duration_s else None}
     elif path.suffix.lower() == ".mcap" or is_session_file(path):
+        check_options_apply(path, "session", units)
+        if selection is not None and selection.imu not in (None, 0):
+            raise ImucalError(f"{path}: --imu {selection.imu}: an imucal session or CSV "
+                              "holds one IMU")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             session = read_session(path, check_blocks=True)  # also what other readers check
@@ -57,7 +62,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
             return info
         return describe_session(path, from_session(session), session)
     else:
-        data = load_imu(path, units)
+        data = load_imu(path, units, selection)
         # a CSV cut short while being written (its last row dropped): said as a flight log's
         # damage is (docs/conventions.md §3.7), its warning also in "warnings"
         cut = list(data.load_warnings)

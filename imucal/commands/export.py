@@ -73,10 +73,13 @@ def export_cmd(
     check_outputs({"-o": output, "--reference": reference}, [session, calibration],
                   writes={"-o": SAMPLES_CSV, "--reference": ATTITUDE_CSV}, force=force)
     if calibration is None and reference is None and frame == "sensor":
+        from imucal.io.imu_csv import CsvUnits
         from imucal.io.load import load_session_counts
         from imucal.logs.common import SourceSelection
 
-        counts = load_session_counts(session, SourceSelection(imu=imu, topic=topic))
+        counts = load_session_counts(session, SourceSelection(imu=imu, topic=topic),
+                                     units=CsvUnits(accel_unit, gyro_unit, accel_range,
+                                                    gyro_range))
         if counts is not None:  # a session: t and the raw counts only (22 B per sample), each
             # count's text made once and looked up (io.imu_csv.write_session_csv): not the
             # float arrays, the truth or the session's other columns beside the writer, and

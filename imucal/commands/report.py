@@ -29,6 +29,7 @@ from imucal.commands.common import (
     progress_shown,
 )
 from imucal.errors import ImucalError
+from imucal.io.imu_csv import CsvUnits
 
 
 def report_cmd(
@@ -87,7 +88,9 @@ def report_cmd(
                   [session, calibration, attitude, reference],
                   writes={"-o": SAMPLES_CSV} if suffix == ".csv" else {}, force=force)
     if suffix == ".csv" and summary is None and attitude is None and method is None and \
-            reference is None and _table_of_counts(session, output, calibration, imu, topic):
+            reference is None and _table_of_counts(
+                session, output, calibration, imu, topic,
+                CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range)):
         return
     raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
                                           gyro_range, imu=imu, topic=topic)  # decoded once
@@ -129,7 +132,7 @@ def report_cmd(
 
 
 def _table_of_counts(session: Path, output: Path, calibration: Path | None,
-                     imu: int | None, topic: str | None) -> bool:
+                     imu: int | None, topic: str | None, units: CsvUnits) -> bool:
     """``report -o x.csv`` of a session (its table: what analyse(table_only=True) decides —
     the samples, and the attitude of a recording that moves unless it calibrates) written a
     block at a time, never the recording's attitude or Euler arrays, nor (but for a recording
@@ -155,7 +158,7 @@ def _table_of_counts(session: Path, output: Path, calibration: Path | None,
     from imucal.report.session_report import write_csv_of_counts, write_table
 
     counts = load_session_counts(session, SourceSelection(imu=imu, topic=topic),
-                                 keep_session=True)
+                                 keep_session=True, units=units)
     if counts is None:
         return False
     still = still_fraction_of_counts(counts)

@@ -109,6 +109,9 @@ def tempcal_cmd(
         raise ImucalError("--ardupilot-imu must be 1, 2 or 3")
     if not 0 <= px4_instance <= 3:
         raise ImucalError("--px4-instance must be 0..3")
+    _export_options_apply(ardupilot, ardupilot_imu, px4,
+                          {"--px4-instance": px4_instance if px4_instance != 0 else None,
+                           "--px4-accel-id": px4_accel_id, "--px4-gyro-id": px4_gyro_id})
     from imucal.io.px4_params import px4_device_id_param
 
     for value, flag in ((px4_accel_id, "--px4-accel-id"), (px4_gyro_id, "--px4-gyro-id")):
@@ -211,3 +214,19 @@ def _print(r) -> None:
 
 def register(app) -> None:
     app.command("tempcal")(tempcal_cmd)
+
+
+def _export_options_apply(ardupilot: Path | None, ardupilot_imu: int, px4: Path | None,
+                          px4_given: dict[str, int | None]) -> None:
+    """An option of the parameter file that is not written does nothing: refused (README: an
+    option that does not apply is refused, not ignored). An option at its default (1, 0)
+    cannot be told from one not given, and changes nothing."""
+    if ardupilot is None and ardupilot_imu != 1:
+        raise ImucalError(f"--ardupilot-imu {ardupilot_imu} numbers the INS_TCALn parameters "
+                          "of --ardupilot FILE.parm, which is not written; give --ardupilot or "
+                          "omit --ardupilot-imu")
+    given = [f"{flag} {v}" for flag, v in px4_given.items() if v is not None]
+    if px4 is None and given:
+        raise ImucalError(f"{', '.join(given)}: for the thermal parameters of --px4 "
+                          "FILE.params, which is not written; give --px4 or omit "
+                          f"{'them' if len(given) > 1 else 'it'}")

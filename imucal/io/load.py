@@ -61,6 +61,7 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
     path = Path(path)
     sel = selection or DEFAULT_SELECTION
     kind = _input_kind(path, sel)
+    check_options_apply(path, kind, units)
     if kind == "session":
         session, found = _read_session_checked(path, truth)
         data = from_session(session)
@@ -72,7 +73,12 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
             raise ImucalError(no_samples_reason(session, path))
         return _enough(data, path), session
     if kind != "csv":
-        log = read_log(path, sel, kind)
+        try:
+            log = read_log(path, sel, kind)
+        except ImucalError as exc:
+            if kind == "rosbag" and is_session_file(path) and "no IMU data" in str(exc):
+                raise ImucalError(_topic_not_in_session(path, sel)) from None
+            raise
         log.path = str(path)
         return _enough_log(log, path), None
     data = read_imu_csv(path, units)
@@ -106,7 +112,48 @@ def _input_kind(path: Path, sel: SourceSelection) -> str:
         raise ImucalError(f"{path}: --imu {sel.imu}: an imucal session or CSV holds one IMU")
     if path.suffix.lower() == ".mcap" or is_session_file(path):
         return "session"
+    if sel.topic is not None:
+        raise ImucalError(f"{path}: --topic {sel.topic}: a CSV has no topics (it holds one "
+                          "IMU); omit --topic")
     return "csv"
+
+
+def _topic_not_in_session(path: Path, sel: SourceSelection) -> str:
+    """The error for ``--topic`` naming what an imucal session (read as a ROS bag for that
+    topic) does not hold: the session's own IMU channel is right there."""
+    return (f"{path}: --topic {sel.topic}: not in this session, which holds no ROS Imu "
+            f"messages; its IMU is {ss.SAMPLE_TOPIC} (omit --topic)")
+
+
+def check_options_apply(path: Path, kind: str, units: CsvUnits | None) -> None:
+    """Refuse a unit option that does not apply to the input (README: an option the input
+    does not take is refused, not ignored): ``--accel-unit/--gyro-unit/--accel-range/
+    --gyro-range`` on a session or flight log (they record their own units and ranges), and a
+    range on a CSV whose values are not in counts (the range scales counts only). An option
+    given at its default cannot be told from one not given, and changes nothing."""
+    if units is None:
+        return
+    from imucal.io.imu_csv import DEFAULT_CSV_UNITS as D
+
+    given = [(f"--accel-unit {units.accel_unit}", units.accel_unit != D.accel_unit),
+             (f"--gyro-unit {units.gyro_unit}", units.gyro_unit != D.gyro_unit),
+             (f"--accel-range {units.accel_range}", units.accel_range != D.accel_range),
+             (f"--gyro-range {units.gyro_range}", units.gyro_range != D.gyro_range)]
+    if kind != "csv":
+        named = [name for name, differs in given if differs]
+        if named:
+            what = "an imucal session" if kind == "session" else "a flight log"
+            raise ImucalError(f"{path}: {', '.join(named)}: the unit options apply to a CSV "
+                              f"only; {what} records its own units and ranges (omit "
+                              f"{'them' if len(named) > 1 else 'it'})")
+        return
+    for sensor, unit, (name, differs) in (("accel", units.accel_unit, given[2]),
+                                          ("gyro", units.gyro_unit, given[3])):
+        if differs and unit != "counts":
+            raise ImucalError(f"{path}: {name}: a range scales raw counts only "
+                              f"(--{sensor}-unit counts); this CSV's {sensor} values are read "
+                              f"in {unit}, which the range does not change (omit it, or give "
+                              f"--{sensor}-unit counts)")
 
 
 def _read_session_checked(path: Path, truth: bool) -> tuple[Session, list[str]]:
@@ -150,7 +197,8 @@ class SessionCounts:
 
 
 def load_session_counts(path: str | Path, selection: SourceSelection | None = None,
-                        keep_session: bool = False) -> SessionCounts | None:
+                        keep_session: bool = False, units: CsvUnits | None = None,
+                        ) -> SessionCounts | None:
     """A session's t and raw counts (None when ``path`` is a flight log, a bag or a CSV: read
     those with :func:`load_imu`), refused as :func:`load_imu` refuses it. Its peak is the
     session's arrays and the time base's fit, 40-60 B per sample, not the 150 of loading it
@@ -160,6 +208,7 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     path = Path(path)
     if _input_kind(path, selection or DEFAULT_SELECTION) != "session":
         return None
+    check_options_apply(path, "session", units)  # the CSV unit options (``units``) refused
     session, found = _read_session_checked(path, truth=False)
     if session.samples == 0:
         raise ImucalError(no_samples_reason(session, path))
