@@ -192,3 +192,36 @@ def test_info_of_a_flight_log_never_cuts_the_topic(monkeypatch):
             assert "left out" not in table
         else:
             assert "duration, s" not in header and "left out at this width: duration, s" in table
+
+
+def test_simulate_refuses_before_importing_the_simulator(tmp_path):
+    """N8: simulate's refusal of an existing -o or a missing folder cost 1.1 s of CPU (the
+    simulator's scipy.signal imported first). Now the check comes first: neither refusal loads
+    scipy. A fresh process: what it imports is the point."""
+    import subprocess
+    import sys
+
+    existing = tmp_path / "x.mcap"
+    existing.write_bytes(b"not mine")
+    code = ("import sys\nfrom imucal.cli import main\n"
+            "for out in sys.argv[1:]:\n"
+            "    sys.argv = ['imucal', 'simulate', 'static', '-o', out]\n"
+            "    try:\n        main()\n    except SystemExit as e:\n"
+            "        print('rc', e.code, file=sys.stderr)\n"
+            "print('scipy' in sys.modules, file=sys.stderr)")
+    proc = subprocess.run([sys.executable, "-c", code, str(existing),
+                           str(tmp_path / "nodir" / "y.mcap")],
+                          capture_output=True, text=True, timeout=120, check=True)
+    lines = proc.stderr.strip().splitlines()
+    assert "already exists" in lines[0] and lines[1] == "rc 2", proc.stderr
+    assert "nodir does not exist" in lines[2] and lines[3] == "rc 2", proc.stderr
+    assert lines[-1] == "False", proc.stderr
+    assert existing.read_bytes() == b"not mine"
+
+
+def test_help_says_info_takes_flight_logs(monkeypatch):
+    """N8: `imucal --help` said info summarises "a session or CSV"; it takes flight logs too."""
+    monkeypatch.setenv("COLUMNS", "100")
+    out = run_here("--help").stdout
+    line = next(line for line in out.splitlines() if "│ info " in line)
+    assert "session, flight log or CSV" in line

@@ -34,7 +34,7 @@ def info_cmd(
     imu: ImuInstance = None,
     topic: LogTopic = None,
 ) -> None:
-    """Summarise a session or CSV: samples, rate, gaps, configuration, truth, truncation.
+    """Summarise a session, flight log or CSV: samples, rate, gaps, configuration, truth.
 
     Shows the sample count, duration and measured rate, the dropped samples and where the gaps
     are, the sensor configuration, channels, ground truth, and whether the file was cut short."""

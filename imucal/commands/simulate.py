@@ -82,10 +82,13 @@ def simulate_cmd(
     (attitude, rates, the true errors and noise parameters) is stored in the session for tests
     and evaluation."""
     from imucal.io.output import atomic_output, check_output_folders, refuse_existing
-    from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
     refuse_existing("-o", output, force)
     check_output_folders({"-o": output})  # before simulating; -o never creates folders
+    # the simulator (scipy.signal: ≈ 1 s of CPU) only once -o is known to be writable: a
+    # refusal is the one line, at once (session 5, N8)
+    from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
+
     scenario_name = Scenario(scenario).value
 
     settings = SimSettings(
