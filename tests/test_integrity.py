@@ -373,3 +373,46 @@ def test_import_into_a_pipe_is_a_session_and_json_beside_it_is_refused(tmp_path)
     err = both.stderr.decode().strip()
     assert both.returncode == 2 and both.stdout == b"" and err.count("\n") == 0, err
     assert "--json" in err
+
+
+# ----------------------------------------------------------------------- restoring
+def _bodies(data: bytes) -> dict[str, bytes]:
+    out = {}
+    for a, b in _metadata_spans(data):
+        name, _ = mr.parse_metadata(data[a + 9 : b])
+        out[name] = data[a + 9 : b]
+    return out
+
+
+def test_restore_finds_what_trying_every_bit_finds(written):
+    """integrity.restore looks a flipped string bit up by the CRC's linearity; the reference
+    parses and checks every one of the record's bits: the same answer, also for flips in the
+    lengths, the checksum's key and digits (and, at bit 7, text that is no longer UTF-8)."""
+    _, data, _ = written
+    bodies = _bodies(data)
+    rng = np.random.default_rng(5)
+    cases = [(ss.CONFIG_METADATA, int(i), int(b)) for i, b in
+             zip(rng.integers(0, len(bodies[ss.CONFIG_METADATA]), 24), rng.integers(0, 8, 24),
+                 strict=True)]
+    cases += [(ss.CONFIG_METADATA, 0, 2), (ss.CONFIG_METADATA, 30, 7),
+              (ss.TRUTH_METADATA, 60, 7), (ss.TRUTH_METADATA, len(bodies[ss.TRUTH_METADATA]) - 3, 0)]
+    for name, i, bit in cases:
+        body = bytearray(bodies[name])
+        body[i] ^= 1 << bit
+        fast, ref = integrity.restore(bytes(body)), integrity.restore_reference(bytes(body))
+        assert fast is not None and ref is not None and fast[:2] == ref[:2], (name, i, bit)
+        assert fast[0] == name and fast[1] == read_session(written[0]).metadata[name]
+
+
+def test_a_flip_that_breaks_the_text_is_refused_and_restored_by_repair(tmp_path, written):
+    p, data, raw = written
+    b = bytearray(data)
+    b[b.index(b"bench 2")] ^= 0x80  # "b" → 0xe2: no longer UTF-8
+    bad = tmp_path / "utf8.mcap"
+    bad.write_bytes(bytes(b))
+    proc = run_here("info", bad, check=False)
+    err = proc.stderr.strip()
+    assert proc.returncode == 2 and err.count("\n") == 0 and "imucal.config) is missing" in err
+    assert "imucal repair" in err, err
+    s = read_session(bad, restore_metadata=True, warn=False)
+    assert s.config == CONFIG and np.array_equal(s.raw, raw) and "restored" in s.truncation

@@ -81,37 +81,196 @@ and with a CRC-32 only the content as written checks out)."""
 def restore(body: bytes) -> tuple[str, dict[str, str], str] | None:
     """The one content of a damaged metadata record (its body ``body``) that checks out against
     its own checksum: (name, values without the checksum, what was changed), or None when none
-    or more than one does. Tried: every single flipped bit of the body (the checksum's digits and
-    the lengths too), and every valid value of each key of :data:`RESTORABLE` (and of two such
-    keys at once). A CRC-32 tells every single-bit error in a record this short apart, so a
-    unique match is the record as written."""
+    or more than one does. Tried: every single flipped bit of the body (the checksum's digits,
+    its key and the lengths too), and every valid value of each key of :data:`RESTORABLE` (and of
+    two such keys at once). A CRC-32 tells every single-bit error in a record this short apart,
+    so a unique match is the record as written.
+
+    A flip inside a string's bytes is found without trying each one: the CRC is linear, so the
+    flip that turns the damaged content's CRC into the stored one is looked up among the CRC
+    differences of every bit position (:func:`_bit_deltas`); only the few positions where the
+    record's structure lies (its length fields, the checksum's own entry) are tried one by one,
+    as :func:`restore_reference` tries every bit (the tests keep the two equal)."""
     found: dict[tuple[str, tuple[tuple[str, str], ...]], str] = {}
-    parsed = _parse(body)
-    if parsed is not None:
-        name, values = parsed
-        for changed, what in _substitutions(name, values):
-            plain, ok = unseal(name, changed)
-            if ok:
-                found.setdefault((name, tuple(plain.items())), what)
-    work = bytearray(body)
-    for i in range(len(work)):
-        for bit in range(8):
-            work[i] ^= 1 << bit
-            cand = _parse(bytes(work))
-            work[i] ^= 1 << bit
-            if cand is None:
-                continue
-            name, values = cand
-            if METADATA_CRC_KEY not in values:
-                continue
-            plain, ok = unseal(name, values)
-            if ok:
-                found.setdefault((name, tuple(plain.items())), f"a flipped bit at byte {i} of "
-                                 "the record")
+
+    def consider(cand: bytes, what: str) -> None:
+        parsed = _parse(cand)
+        if parsed is None or METADATA_CRC_KEY not in parsed[1]:
+            return
+        plain, ok = unseal(*parsed)
+        if ok:
+            found.setdefault((parsed[0], tuple(plain.items())), what)
+
+    def flip(i: int, bit: int) -> bytes:
+        work = bytearray(body)
+        work[i] ^= 1 << bit
+        return bytes(work)
+
+    _substitute(body, consider)
+    layout = _layout(body)
+    if layout is None:  # a length field is damaged: every bit whose flip gives a valid layout
+        for i in range(len(body)):
+            for bit in range(8):
+                cand = flip(i, bit)
+                if _fits(cand):
+                    consider(cand, f"a flipped bit at byte {i} of the record")
+    else:
+        lengths, strings, entry = layout
+        for i in lengths:  # a length field flipped into another valid layout
+            for bit in range(8):
+                cand = flip(i, bit)
+                if _fits(cand):
+                    consider(cand, f"a flipped bit at byte {i} of the record")
+        if entry is not None:
+            key_at, value_at, entry_end = entry
+            for i in [*range(key_at, key_at + len(METADATA_CRC_KEY)), *range(value_at, entry_end)]:
+                for bit in range(8):  # the checksum's own key and digits
+                    consider(flip(i, bit), f"a flipped bit at byte {i} of the record")
+            try:
+                stored = int(body[value_at:entry_end])
+            except ValueError:
+                stored = None
+            if stored is not None:
+                content = _canonical(body, key_at - 4, entry_end)
+                deltas = _bit_deltas(len(content))
+                want = mr.crc32(content) ^ stored
+                for i in strings:
+                    if i >= key_at - 4:
+                        continue
+                    for bit in range(8):
+                        if deltas[len(content) - 1 - i][bit] == want:
+                            consider(flip(i, bit), f"a flipped bit at byte {i} of the record")
     if len(found) != 1:
         return None
     ((name, items), what), = found.items()
     return name, dict(items), what
+
+
+def restore_reference(body: bytes) -> tuple[str, dict[str, str], str] | None:
+    """:func:`restore` the plain way: every single flipped bit of the body parsed and checked
+    (thousands of parses for a 2 KB record: seconds), and the same substitutions."""
+    found: dict[tuple[str, tuple[tuple[str, str], ...]], str] = {}
+
+    def consider(cand: bytes, what: str) -> None:
+        parsed = _parse(cand)
+        if parsed is None or METADATA_CRC_KEY not in parsed[1]:
+            return
+        plain, ok = unseal(*parsed)
+        if ok:
+            found.setdefault((parsed[0], tuple(plain.items())), what)
+
+    _substitute(body, consider)
+    work = bytearray(body)
+    for i in range(len(work)):
+        for bit in range(8):
+            work[i] ^= 1 << bit
+            consider(bytes(work), f"a flipped bit at byte {i} of the record")
+            work[i] ^= 1 << bit
+    if len(found) != 1:
+        return None
+    ((name, items), what), = found.items()
+    return name, dict(items), what
+
+
+def _substitute(body: bytes, consider) -> None:
+    parsed = _parse(body)
+    if parsed is None:
+        return
+    name, values = parsed
+    for changed, what in _substitutions(name, values):
+        consider(mr.pstr(name) + mr.string_map(changed), what)
+
+
+def _layout(body: bytes) -> tuple[list[int], list[int], tuple[int, int, int] | None] | None:
+    """The structure of a metadata record's body, without decoding its text: (the offsets of
+    every byte of its length fields, of every byte of its strings, and — when its last entry's
+    key is as long as :data:`METADATA_CRC_KEY` — (that key's offset, its value's offset, the
+    value's end)); None when the lengths do not add up to the body."""
+    n = len(body)
+    lengths: list[int] = []
+    strings: list[int] = []
+
+    def field(at: int) -> int | None:
+        if at + 4 > n:
+            return None
+        lengths.extend(range(at, at + 4))
+        return int.from_bytes(body[at : at + 4], "little")
+
+    def string(at: int) -> int | None:
+        size = field(at)
+        if size is None or at + 4 + size > n:
+            return None
+        strings.extend(range(at + 4, at + 4 + size))
+        return at + 4 + size
+
+    pos = string(0)
+    if pos is None:
+        return None
+    map_size = field(pos)
+    if map_size is None or pos + 4 + map_size != n:
+        return None
+    pos += 4
+    entry = None
+    while pos < n:
+        key_at = pos + 4
+        after_key = string(pos)
+        if after_key is None:
+            return None
+        value_at = after_key + 4
+        after_value = string(after_key)
+        if after_value is None:
+            return None
+        entry = (key_at, value_at, after_value) if after_key - key_at == len(METADATA_CRC_KEY) \
+            else None
+        pos = after_value
+    return lengths, strings, entry
+
+
+def _fits(body: bytes) -> bool:
+    """Whether a metadata record's lengths add up to its body (:func:`_layout`'s test alone)."""
+    n = len(body)
+    if n < 8:
+        return False
+    pos = 4 + int.from_bytes(body[:4], "little")
+    if pos + 4 > n or pos + 4 + int.from_bytes(body[pos : pos + 4], "little") != n:
+        return False
+    pos += 4
+    while pos < n:
+        for _ in range(2):  # a key, then its value
+            if pos + 4 > n:
+                return False
+            pos += 4 + int.from_bytes(body[pos : pos + 4], "little")
+            if pos > n:
+                return False
+    return True
+
+
+def _canonical(body: bytes, entry_at: int, entry_end: int) -> bytes:
+    """What the checksum covers: the body without its last entry (``entry_at``–``entry_end``),
+    the map's length shortened by it."""
+    name_end = 4 + int.from_bytes(body[:4], "little")
+    map_size = int.from_bytes(body[name_end : name_end + 4], "little") - (entry_end - entry_at)
+    return body[:name_end] + map_size.to_bytes(4, "little") + body[name_end + 4 : entry_at]
+
+
+_TABLE = []
+for _n in range(256):
+    _c = _n
+    for _ in range(8):
+        _c = (_c >> 1) ^ 0xEDB88320 if _c & 1 else _c >> 1
+    _TABLE.append(_c)
+
+
+def _bit_deltas(n: int) -> list[list[int]]:
+    """``d[k][bit]``: how much the CRC-32 of an ``n``-byte message changes when that bit of the
+    byte ``k`` places before its last one flips (the same for every message of that length, the
+    CRC being linear: the register effect of the flipped bit, run through ``k`` more bytes)."""
+    row = [_TABLE[1 << bit] for bit in range(8)]
+    out = [row]
+    for _ in range(n - 1):
+        row = [_TABLE[r & 0xFF] ^ (r >> 8) for r in row]
+        out.append(row)
+    return out
 
 
 def _parse(body: bytes) -> tuple[str, dict[str, str]] | None:

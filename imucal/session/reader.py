@@ -483,15 +483,22 @@ class _Reader:
         noted in :attr:`bad_metadata` — or, with :attr:`restore_metadata`, restored when exactly
         one content checks out."""
         raw = self.buf.read(body, length)
-        name, values = mr.parse_metadata(raw)
-        plain, ok = integrity.unseal(name, values)
-        if ok is False and self.restore_metadata:
+        try:
+            name, values = mr.parse_metadata(raw)
+            plain, ok = integrity.unseal(name, values)
+        except (struct.error, ValueError):  # UnicodeDecodeError too: a flipped bit of its text
+            if not self.restore_metadata:
+                raise
+            name, plain, ok = "", {}, None
+        if ok is not True and self.restore_metadata and (ok is False or not name):
             fixed = integrity.restore(bytes(raw))
             if fixed is not None:
                 name, plain, what = fixed
                 self.restored.append(f"its {name} metadata record failed its checksum and was "
                                      f"restored from it ({what})")
                 ok = True
+            elif not name:
+                raise ValueError("malformed metadata")
         if ok is False:
             self.bad_metadata[name] = (body - _HEAD, plain)
             return
@@ -1397,10 +1404,12 @@ def _config(r: _Reader, path: Path) -> SensorConfig:
     if ss.CONFIG_METADATA not in r.metadata and (r.by_imucal or damaged_head):
         why = ("the records before the first chunk are damaged" if damaged_head else
                "imucal writes it at the start of every session, so it is damaged")
+        fix = ("" if r.restore_metadata else f"`imucal repair {path.name} -o FIXED.mcap` "
+               "restores it if one flipped bit explains the damage, else ")
         raise ImucalError(
             f"{path}: its configuration record ({ss.CONFIG_METADATA}) is missing ({why}), so "
-            "the ranges are not known and the counts are not converted; a backup copy of the "
-            "recording is the fix (the chip's ranges cannot be told from the counts)")
+            f"the ranges are not known and the counts are not converted; {fix}a backup copy of "
+            "the recording is the fix (the chip's ranges cannot be told from the counts)")
     values = r.metadata.get(ss.CONFIG_METADATA, {})
     cfg = SensorConfig.from_metadata(values)
     for key, allowed in (("accel_range_g", mpu6050.ACCEL_RANGES),
