@@ -42,12 +42,15 @@ def seal(name: str, values: dict[str, str]) -> dict[str, str]:
     return {**plain, METADATA_CRC_KEY: str(metadata_crc(name, plain))}
 
 
-def unseal(name: str, values: dict[str, str]) -> tuple[dict[str, str], bool | None]:
+def unseal(name: str, values: dict[str, str], raw: bytes | None = None
+           ) -> tuple[dict[str, str], bool | None]:
     """(the values without the checksum, True when the checksum checks out, False when it does
     not, None when the record has none: written before the checksums, or by another tool).
 
     A key that differs from :data:`METADATA_CRC_KEY` in a few letters is the checksum's key
-    damaged, not a record without one."""
+    damaged, not a record without one. With ``raw`` (the record's body as read), a sealed
+    record must also be exactly the encoding of its values: a damaged length that the parse
+    happens to read past (the map's, shortened) is damage too, though the values check out."""
     plain = {k: v for k, v in values.items() if k != METADATA_CRC_KEY}
     if METADATA_CRC_KEY not in values:
         if any(_near_key(k) for k in values):
@@ -56,6 +59,8 @@ def unseal(name: str, values: dict[str, str]) -> tuple[dict[str, str], bool | No
     try:
         stored = int(values[METADATA_CRC_KEY])
     except ValueError:
+        return plain, False
+    if raw is not None and bytes(raw) != mr.pstr(name) + mr.string_map(values):
         return plain, False
     return plain, stored == metadata_crc(name, plain)
 
@@ -97,7 +102,7 @@ def restore(body: bytes) -> tuple[str, dict[str, str], str] | None:
         parsed = _parse(cand)
         if parsed is None or METADATA_CRC_KEY not in parsed[1]:
             return
-        plain, ok = unseal(*parsed)
+        plain, ok = unseal(*parsed, raw=cand)
         if ok:
             found.setdefault((parsed[0], tuple(plain.items())), what)
 
@@ -155,7 +160,7 @@ def restore_reference(body: bytes) -> tuple[str, dict[str, str], str] | None:
         parsed = _parse(cand)
         if parsed is None or METADATA_CRC_KEY not in parsed[1]:
             return
-        plain, ok = unseal(*parsed)
+        plain, ok = unseal(*parsed, raw=cand)
         if ok:
             found.setdefault((parsed[0], tuple(plain.items())), what)
 

@@ -409,11 +409,13 @@ class _Reader:
         (0x0c flipped to 0x04 reads as a channel record). Noted as restored."""
         if length > _MAX_METADATA_BYTES:
             return False
+        raw = self.buf.read(pos + _HEAD, length)
         try:
-            name, values = mr.parse_metadata(self.buf.read(pos + _HEAD, length))
+            name, values = mr.parse_metadata(raw)
         except (struct.error, ValueError, UnicodeDecodeError):
             return False
-        if integrity.METADATA_CRC_KEY not in values or not integrity.unseal(name, values)[1]:
+        if integrity.METADATA_CRC_KEY not in values or \
+                not integrity.unseal(name, values, raw)[1]:
             return False
         self.restored.append(f"its {name} metadata record's type byte is damaged (0x{op:02x}, "
                              f"not 0x{mr.OP_METADATA:02x}): read as the metadata record its "
@@ -485,7 +487,7 @@ class _Reader:
         raw = self.buf.read(body, length)
         try:
             name, values = mr.parse_metadata(raw)
-            plain, ok = integrity.unseal(name, values)
+            plain, ok = integrity.unseal(name, values, raw)
         except (struct.error, ValueError):  # UnicodeDecodeError too: a flipped bit of its text
             if not self.restore_metadata:
                 raise
