@@ -33,6 +33,9 @@ def test_demo_writes_everything(demo):  # its time: bench/bench_startup.py (not 
                  "calibration.mcap", "warm-up.mcap", "still.mcap", "flight.mcap"):
         assert (out / name).exists(), name
     assert "report.html" in proc.stdout and "finished" in proc.stdout
+    # its progress bar only on a terminal's stderr: not a line of stdout (session 5, N6)
+    assert proc.stdout.startswith("imucal demo finished"), proc.stdout[:200]
+    assert "━" not in proc.stdout + proc.stderr
     html = (out / "report.html").read_text()
     assert len(html.encode()) < 5e6
     cal = json.loads((out / "cal.json").read_text())
