@@ -225,3 +225,32 @@ def test_help_says_info_takes_flight_logs(monkeypatch):
     out = run_here("--help").stdout
     line = next(line for line in out.splitlines() if "│ info " in line)
     assert "session, flight log or CSV" in line
+
+
+def test_duration_counts_what_the_readme_says(tmp_path):
+    """N7 (the README's words): --duration is the device's own time; the count is the duration
+    × the chip's actual rate (nominal × (1 + its oscillator's error, drawn within ±1 %)):
+    simulate the samples whose whole period lies inside it, capture those time-stamped less
+    than the duration after the first on the board's clock (its own error within ±0.1 %)."""
+    import math
+
+    import numpy as np
+
+    from imucal.session.reader import read_session
+
+    for seed in (0, 1, 2):
+        sim = tmp_path / f"s{seed}.mcap"
+        run_here("simulate", "static", "--duration", "5", "--seed", str(seed), "-o", sim)
+        s = read_session(sim)
+        err = s.truth_params["sample_clock_error"]
+        assert abs(err) <= 0.01
+        assert s.samples == math.floor(5 * 100.0 * (1 + err) + 1e-9)
+        assert 495 <= s.samples <= 505
+    cap = tmp_path / "c.mcap"
+    run_here("capture", "--source", "sim", "--scenario", "static", "--duration", "5",
+             "--speed", "100", "-o", cap)
+    c = read_session(cap)
+    dev_s = (c.device_time_us.astype(np.int64) - int(c.device_time_us[0])) * 1e-6
+    period = float(np.median(np.diff(dev_s)))
+    # every sample time-stamped before 5 s, and the next one would not be
+    assert dev_s[-1] < 5.0 <= dev_s[-1] + period + 1e-4 and 495 <= c.samples <= 505
