@@ -539,3 +539,39 @@ def test_the_bias_only_accelerometer_model_has_no_scale_value():
     row["gyro"]["matrix_sigma"] = None
     v = key_numbers("calibrate", row)
     assert v["accel_scale_x"] == 1.0 and "gyro_scale_x" not in v
+
+
+def test_a_report_summary_leaves_terms_its_accelerometer_model_did_not_estimate_empty(tmp_path):
+    """T12's pattern in `batch report`: the report's summary gave the 6-parameter model's
+    angles as 0 and the bias-only model's scale as 1 — defaults a batch then took for
+    measurements. Now NaN (left out by the batch), while the 9-parameter model's are numbers."""
+    import dataclasses
+
+    from imucal.analysis.calibrate import calibrate
+    from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION
+    from imucal.analysis.report_plan import ReportContent
+    from imucal.batch.summary import key_numbers
+    from imucal.batch.tasks import read_summary
+    from imucal.io.load import load_imu
+    from imucal.report.session_report import summary_rows, write_summary
+    from imucal.sim.simulator import SimSettings, simulate
+
+    path = tmp_path / "mp.mcap"
+    simulate(SimSettings(scenario="multi-position", seed=4, poses=24,
+                         samples_per_pose=200)).write(path)
+    data = load_imu(path)
+    got = {}
+    for model in ("3", "6", "9"):
+        cal = calibrate(data, dataclasses.replace(DEFAULT_CALIBRATION, method="multi",
+                                                  model=model))
+        assert cal.accel_model == int(model)
+        out = tmp_path / f"s{model}.csv"
+        write_summary(out, summary_rows(ReportContent(data=data, raw=data, calibration=cal)))
+        got[model] = key_numbers("report", {"ok": True, "summary": read_summary(str(out))})
+    scale = [f"calibration.accel_scale.{a}" for a in "xyz"]
+    angles = [f"calibration.{n}" for n in ("alpha_yz", "alpha_zy", "alpha_zx")]
+    assert not any(k in got["3"] for k in scale + angles)
+    assert all(k in got["6"] for k in scale) and not any(k in got["6"] for k in angles)
+    assert all(k in got["9"] for k in scale + angles)
+    assert all(abs(got["9"][k]) > 0 for k in angles)  # estimated: not the default 0
+    assert all(f"calibration.accel_bias.{a}" in got[m] for m in got for a in "xyz")

@@ -156,12 +156,18 @@ def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
     rows = []
     cal = c.calibration
     if cal is not None:
+        # a term the accelerometer model held at its default rather than estimating (the
+        # bias-only model's scale 1, the 3- and 6-parameter models' angles 0) is NaN: not a
+        # measurement (a batch leaves it out of its statistics, docs/batch.md)
+        model = cal.accel_model if cal.method != "six" else None
+        scale = cal.accel_scale if model != 3 else np.full(3, np.nan)
+        angles = cal.accel_angles if model not in (3, 6) else np.full(3, np.nan)
         for i, ax in enumerate("xyz"):
             rows.append([source, "calibration", "accel_bias", ax, cal.accel_bias[i], "m/s²"])
-            rows.append([source, "calibration", "accel_scale", ax, cal.accel_scale[i], ""])
+            rows.append([source, "calibration", "accel_scale", ax, scale[i], ""])
             rows.append([source, "calibration", "gyro_bias", ax, cal.gyro_bias[i], "rad/s"])
         for i, name in enumerate(("alpha_yz", "alpha_zy", "alpha_zx")):
-            rows.append([source, "calibration", name, "", math.degrees(cal.accel_angles[i]), "deg"])
+            rows.append([source, "calibration", name, "", math.degrees(angles[i]), "deg"])
         rows.append([source, "calibration", "residual_rms_after", "", cal.residual_after, "m/s²"])
     if c.tempcal is not None:
         sp = c.tempcal.spread()
