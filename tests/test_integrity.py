@@ -416,3 +416,14 @@ def test_a_flip_that_breaks_the_text_is_refused_and_restored_by_repair(tmp_path,
     assert "imucal repair" in err, err
     s = read_session(bad, restore_metadata=True, warn=False)
     assert s.config == CONFIG and np.array_equal(s.raw, raw) and "restored" in s.truncation
+
+
+def test_a_capture_closed_cleanly_carries_the_data_section_crc(tmp_path):
+    out = tmp_path / "cap.mcap"
+    run_here("capture", "--source", "sim", "--duration", "2", "--speed", "20", "-o", out)
+    data = out.read_bytes()
+    at, crc = _data_end(data)
+    assert crc != 0 and crc == zlib.crc32(data[:at])
+    s = read_session(out, check_blocks=True)
+    assert not s.truncated and s.samples == 200
+    assert [m for m in _bodies(data)] == [ss.CONFIG_METADATA]
