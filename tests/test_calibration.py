@@ -17,6 +17,7 @@ from imucal.algo.gyro_calibration import earth_rate_sensor
 from imucal.algo.integration import integrate_segments, integrate_segments_reference
 from imucal.analysis.calibrate import CalibrationSettings, calibrate, i2cdevlib_offsets
 from imucal.errors import ImucalError
+from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import ImuData, PoseSpan
 from imucal.io.load import load_imu
 from imucal.sim.sensor_model import NoiseSettings
@@ -610,3 +611,139 @@ def test_xsens_gyro_bias_sigma_is_what_held_out_poses_show():
     assert all(p.g_sensitivity is not None for p in parts)
     z = (parts[0].bias - parts[1].bias) / np.hypot(parts[0].sigma, parts[1].sigma)
     assert np.abs(z).max() < 3.0, z
+
+
+def _ferraris_like(seed: int, rate: float = 200.0):
+    """Gyro of a Ferraris-like session with known M: 12 moves of ±90°/180° about body axes
+    (smooth sin² rate profiles, 0.5 s holds), and a 360° turn about each axis the first time
+    it points vertically; white noise 2 mrad/s, up vectors with 1 mrad noise."""
+    from imucal.algo import quaternion as quat
+
+    rng = np.random.default_rng(seed)
+    m_true = (np.eye(3) + np.diag(rng.uniform(-0.02, 0.02, 3))
+              + rng.uniform(-0.01, 0.01, (3, 3)) * (1 - np.eye(3)))
+    minv = np.linalg.inv(m_true)
+    b = rng.uniform(-0.02, 0.02, 3)
+    e = np.eye(3)
+    plan = [(0, 90), (1, 90), (2, 180), (0, -90), (1, 180), (0, 90), (2, 90), (1, -90),
+            (0, 180), (2, -90), (1, 90), (0, -90)]
+    q = np.array([1.0, 0, 0, 0])
+    gyro, ups, trans, turned = [], [], [], []
+    n = 0
+    def hold():
+        nonlocal n
+        k = int(0.5 * rate)
+        gyro.append(b + rng.normal(0, 0.002, (k, 3)))
+        up = quat.rotate_inverse(q, np.array([0, 0, 1.0]))
+        ups.append(up + rng.normal(0, 1e-3, 3))
+        n += k
+        return n
+    def move(axis, deg, dur):
+        nonlocal q, n
+        k = int(dur * rate)
+        s = (np.arange(k) + 0.5) / k
+        theta = math.radians(deg)
+        w = (2 * theta / dur) * np.sin(np.pi * s) ** 2
+        gyro.append((w[:, None] * axis) @ minv.T + b + rng.normal(0, 0.002, (k, 3)))
+        q = quat.multiply(q, quat.from_rotvec(theta * axis))
+        q = q / np.linalg.norm(q)
+        n += k
+    end = hold()
+    done = set()
+    for ax, deg in plan:
+        move(e[ax], deg, 1.0 + abs(deg) / 180)
+        start = end
+        end = hold()
+        trans.append((start - 1, end - int(0.5 * rate)))
+        up = quat.rotate_inverse(q, np.array([0, 0, 1.0]))
+        j = int(np.argmax(np.abs(up)))
+        if j not in done and abs(up[j]) > 0.999:
+            done.add(j)
+            move(np.sign(up[j]) * e[j], 360.0, 2.0)
+            start = end
+            end = hold()
+            trans.append((start - 1, end - int(0.5 * rate)))
+            turned.append(len(trans) - 1)
+    g = np.concatenate(gyro)
+    t = np.arange(len(g)) / rate
+    u = np.array(ups)
+    return g, t, b, trans, u[:-1], u[1:], m_true, turned
+
+
+
+def test_closed_turns_are_found_and_fitted_against_truth():
+    """Simulated truth (a Ferraris-like gyro session with known M): the three full turns are
+    found — and no other move — and the fit with them recovers M within 3.5σ on every entry;
+    each turn closes at 360° within 3σ of the closure σ M's uncertainty gives."""
+    from imucal.algo.gyro_calibration import closed_turns, fit_gyro_rotations
+
+    z = []
+    for seed in range(6):
+        g, t, b, trans, u0, u1, m_true, turned = _ferraris_like(seed)
+        k = closed_turns(g, t, b, trans, u0, u1)
+        assert list(np.flatnonzero(k)) == turned and k.max() == 1
+        f = fit_gyro_rotations(g, t, b, trans, u0, u1, turns=k)
+        z.append(((f.matrix - m_true) / f.sigma.reshape(3, 3)).ravel())
+        assert np.all(np.abs(f.turn_closure_rad) < 3 * f.turn_closure_sigma_rad)
+        # without closed turns the fit is the moves-only one
+        f0 = fit_gyro_rotations(g, t, b, trans, u0, u1, turns=np.zeros(len(k), int))
+        assert np.array_equal(f0.matrix, fit_gyro_rotations(g, t, b, trans, u0, u1).matrix)
+    assert np.abs(np.concatenate(z)).max() < 3.5, z
+
+
+@needs_shared
+def test_ferraris_full_turns_close_at_360(tmp_path):
+    """The Ferraris example's three 360° turns (x_rot, y_rot, z_rot in the session list) are
+    used: before, the moves alone (the up vector is blind to a turn about the vertical) left
+    the y turn 4.2° (1.2 %) short at 3σ; now each turn closes within 2σ (M's σ and the
+    assumed 1° return combined), M's diagonal agrees with the Ferraris method's (the turns
+    alone: ∫(ω − b)/360° per axis) within 2σ, and a turn held out of the fit closes within
+    3σ of what the others predict."""
+    from imucal.algo.gyro_calibration import closed_turns, fit_gyro_rotations
+    from imucal.analysis.calibrate import _transitions
+
+    df = pd.read_csv(FERRARIS / "example_ferraris_session.csv")
+    regions = json.loads((FERRARIS / "example_ferraris_session_list.json").read_text())
+    csv = tmp_path / "ferraris.csv"
+    pd.DataFrame({"t": df.n_samples / 102.4, "ax": df.acc_x, "ay": df.acc_y, "az": df.acc_z,
+                  "gx": df.gyr_x, "gy": df.gyr_y, "gz": df.gyr_z}).to_csv(csv, index=False)
+    out = json.loads(run_here("calibrate", csv, "--gyro-unit", "dps", "--json").stdout)
+    turns = out["gyro"]["closed_turns"]
+    assert len(turns) == 3 and "3 of them closed full turns" in out["gyro"]["reason"]
+    for name, tr in zip(("x_rot", "y_rot", "z_rot"), turns, strict=True):
+        assert abs(tr["start"] - regions[name]["start"]) < 5
+        assert abs(tr["end"] - regions[name]["end"]) < 5
+        assert abs(abs(tr["angle_deg"]) - 360.0) == pytest.approx(abs(tr["closure_deg"]),
+                                                                  abs=0.05)
+        assert abs(tr["closure_deg"]) < 2 * math.hypot(tr["closure_sigma_deg"], 1.0), tr
+    assert abs(turns[1]["closure_deg"]) < 1.5
+    m = np.array(out["gyro"]["matrix"])
+    ms = np.array(out["gyro"]["matrix_sigma"])
+    bias = np.degrees(out["gyro"]["bias"])
+    gyr = df[["gyr_x", "gyr_y", "gyr_z"]].to_numpy()
+    t = (df.n_samples / 102.4).to_numpy()
+    cols = []
+    for j, name in enumerate(("x_rot", "y_rot", "z_rot")):
+        a, b = regions[name]["start"], regions[name]["end"]
+        turned = np.trapezoid(gyr[a:b + 1] - bias, t[a:b + 1], axis=0)
+        cols.append(turned / (360.0 * np.sign(turned[j])))
+    m_ferraris = np.linalg.inv(np.column_stack(cols))
+    z = (np.diag(m) - np.diag(m_ferraris)) / np.hypot(np.diag(ms), 1.0 / 360.0)
+    assert np.abs(z).max() < 2.0, z
+    # held out: each turn in turn left out of the fit, predicted by the rest
+    d = load_imu(csv, CsvUnits(gyro_unit="dps"))
+    r = calibrate(d)
+    ups = [(iv.accel_mean - r.accel_bias) @ r.accel_matrix.T for iv in r.intervals]
+    ups = [u / np.linalg.norm(u) for u in ups]
+    trans, u0, u1 = _transitions(d, r.intervals, ups)
+    k = closed_turns(d.gyro, d.t, r.gyro_bias, trans, u0, u1)
+    for i in np.flatnonzero(k):
+        kk = k.copy()
+        kk[i] = 0
+        f = fit_gyro_rotations(d.gyro, d.t, r.gyro_bias, trans, u0, u1, turns=kk)
+        a, b = trans[i]
+        ax = int(np.argmax(np.abs(u0[i])))
+        rate = (d.gyro[a:b + 1] - r.gyro_bias) @ f.matrix.T @ u0[i]
+        short = abs(math.degrees(np.trapezoid(rate, d.t[a:b + 1]))) - 360.0
+        sig = math.hypot(360.0 * f.sigma.reshape(3, 3)[ax, ax], 1.0)
+        assert abs(short) < 3 * sig, (i, short, sig)

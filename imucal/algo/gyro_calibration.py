@@ -248,6 +248,38 @@ def earth_rate_left_per_pose(ups: list[np.ndarray] | None, latitude_deg: float |
     return h ** 2 * (1.0 - u ** 2) / 2.0
 
 
+CLOSED_TURN_MAX_TILT_DEG = 5.0
+"""A move is a closed turn when its end pose's up is within this of its start's…"""
+CLOSED_TURN_MIN_DEG = 270.0
+"""…and the raw gyro turned it about that up by this much or more (k = the nearest whole
+number of 360° turns, the raw angle within :data:`CLOSED_TURN_TOLERANCE` of k·360°)."""
+CLOSED_TURN_TOLERANCE = 0.1
+
+
+def closed_turns(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
+                 transitions: list[tuple[int, int]], up0: np.ndarray,
+                 up1: np.ndarray) -> np.ndarray:
+    """Per move, the whole number k of 360° turns about the vertical it makes when it is a
+    closed turn (start and end pose of the same up, the raw rate about that up integrating to
+    k·360° within 10 %: the Ferraris protocol's full turns, the only moves that tell the gyro
+    scale about the vertical — the up vector is blind to it), else 0."""
+    k = np.zeros(len(transitions), np.int64)
+    for i, (a, b) in enumerate(transitions):
+        u0 = np.asarray(up0[i], float)
+        u1 = np.asarray(up1[i], float)
+        cos = float(u0 @ u1 / (np.linalg.norm(u0) * np.linalg.norm(u1)))
+        if cos < math.cos(math.radians(CLOSED_TURN_MAX_TILT_DEG)) or b - a < 2:
+            continue
+        w = (np.asarray(gyro[a:b + 1], float) - bias) @ (u0 / np.linalg.norm(u0))
+        tt = np.asarray(t[a:b + 1], float)
+        turned = abs(math.degrees(float(np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(tt)))))
+        n = round(turned / 360.0)
+        if turned >= CLOSED_TURN_MIN_DEG and n >= 1 \
+                and abs(turned - 360.0 * n) <= CLOSED_TURN_TOLERANCE * 360.0 * n:
+            k[i] = n
+    return k
+
+
 @dataclass
 class GyroRotationFit:
     matrix: np.ndarray
@@ -258,17 +290,30 @@ class GyroRotationFit:
     """RMS of the up-vector mismatch after the fit (unit vectors; ≈ rad)."""
     residual_rms_start: float
     transitions: int
+    turn_closure_rad: np.ndarray | None = None
+    """Per closed turn (the moves with ``turns`` > 0, in order): the corrected gyro's rotation
+    about the vertical left after its k full turns, rad (signed)."""
+    turn_closure_sigma_rad: np.ndarray | None = None
+    """Per closed turn: the 1σ of that closure that M's uncertainty gives."""
 
 
 def _predict(m: np.ndarray, unbiased: np.ndarray, t: np.ndarray, starts, ends,
              up0: np.ndarray) -> np.ndarray:
+    return quat.rotate_inverse(_integrate(m, unbiased, t, starts, ends), up0)
+
+
+def _integrate(m: np.ndarray, unbiased: np.ndarray, t: np.ndarray, starts, ends) -> np.ndarray:
     # M applied column by column (elementwise): a BLAS call per residual evaluation swings
     # from 0.4 to 48 ms on a busy two-core machine for a few thousand rows
     rates = unbiased[:, 0:1] * m[:, 0] + unbiased[:, 1:2] * m[:, 1] + unbiased[:, 2:3] * m[:, 2]
-    q = integrate_segments(rates, t, starts, ends)
-    return quat.rotate_inverse(q, up0)
+    return integrate_segments(rates, t, starts, ends)
 
 
+def _closure(q: np.ndarray, up0: np.ndarray) -> np.ndarray:
+    """Rotation about the start pose's up left by each move's rotation q (a closed turn:
+    k·360° less this), rad."""
+    u = up0 / np.linalg.norm(up0, axis=1, keepdims=True)
+    return (quat.to_rotvec(q) * u).sum(axis=1)
 def move_samples(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
                  transitions: list[tuple[int, int]]):
     """Only the samples the fit integrates: each move's [start, end] copied once (bias removed)
@@ -288,27 +333,80 @@ def move_samples(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
 
 def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
                        transitions: list[tuple[int, int]], up0: np.ndarray, up1: np.ndarray,
-                       max_iter: int = 30) -> GyroRotationFit:
+                       max_iter: int = 30, turns: np.ndarray | None = None,
+                       turn_closure_rad: float = math.radians(1.0)) -> GyroRotationFit:
     """Scale factors and misalignment (all nine entries of M) from rotations between poses.
 
     ``transitions``: (start, end) sample indices of each move (end of one still interval to the
     start of the next); ``up0``/``up1``: the up vectors before and after each move. Gauss–Newton
-    with a central-difference Jacobian; 1σ from σ̂²(JᵀJ)⁻¹."""
+    with a central-difference Jacobian; 1σ from σ̂²(JᵀJ)⁻¹, σ̂² over 2 equations per move (the
+    up mismatch of two unit vectors has no component along them).
+
+    ``turns`` (:func:`closed_turns`): moves that are k full turns about the vertical. The up
+    vector cannot see a rotation about the vertical, so such a turn tells nothing about the
+    scale along it through the up mismatch; each gives one equation more — its rotation about
+    the vertical closes at k·360° — weighted as an up equation of the moves-only fit's
+    scatter σ̂ over ``turn_closure_rad`` (how well a full turn by hand returns to its start
+    heading). Without closed turns the fit is the moves-only one, to the bit."""
     unbiased, t, starts, ends = move_samples(gyro, t, bias, transitions)
     up0 = np.asarray(up0, float)
     up1 = np.asarray(up1, float)
+    n_moves = len(transitions)
 
-    def resid(p):
+    def resid_up(p):
         return (_predict(p.reshape(3, 3), unbiased, t, starts, ends, up0) - up1).ravel()
 
-    p = np.eye(3).ravel()
+    p, r, h, rms0 = _gauss_newton(resid_up, np.eye(3).ravel(), max_iter)
+    dof = max(2 * n_moves - 9, 1)
+    closure = closure_sigma = None
+    sel = np.zeros(n_moves, bool) if turns is None else np.asarray(turns) > 0
+    if sel.any():
+        s_up = math.sqrt(float(r @ r) / dof)
+        weight = s_up / turn_closure_rad
+        cs, ce, cu = starts[sel], ends[sel], up0[sel]
+
+        def resid(q):
+            qq = _integrate(q.reshape(3, 3), unbiased, t, cs, ce)
+            return np.concatenate([resid_up(q), weight * _closure(qq, cu)])
+
+        p, r, h, _ = _gauss_newton(resid, p, max_iter)
+        dof = max(2 * n_moves + int(sel.sum()) - 9, 1)
+    try:
+        cov = (r @ r) / dof * np.linalg.inv(h)
+        sigma = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        cov = None
+        sigma = np.full(9, np.nan)
+    if sel.any():
+        cs, ce, cu = starts[sel], ends[sel], up0[sel]
+
+        def clos(q):
+            return _closure(_integrate(q.reshape(3, 3), unbiased, t, cs, ce), cu)
+
+        closure = clos(p)
+        if cov is not None:
+            jc = np.empty((len(closure), 9))
+            for k in range(9):
+                e = np.zeros(9)
+                e[k] = 1e-6
+                jc[:, k] = (clos(p + e) - clos(p - e)) / 2e-6
+            closure_sigma = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", jc, cov, jc), 0, None))
+        r = r[:3 * n_moves]
+    return GyroRotationFit(p.reshape(3, 3), sigma, float(np.sqrt(np.mean(r * r))), rms0,
+                           n_moves, closure, closure_sigma)
+
+
+def _gauss_newton(resid, p: np.ndarray, max_iter: int):
+    """Levenberg–Marquardt-damped Gauss–Newton on ``resid`` from ``p``: (p, r, JᵀJ, RMS of
+    the residual at the start)."""
     r = resid(p)
     rms0 = float(np.sqrt(np.mean(r * r)))
     lam = 1e-6
+    h = np.eye(len(p))
     for _ in range(max_iter):
-        jac = np.empty((len(r), 9))
-        for k in range(9):
-            e = np.zeros(9)
+        jac = np.empty((len(r), len(p)))
+        for k in range(len(p)):
+            e = np.zeros(len(p))
             e[k] = 1e-6
             jac[:, k] = (resid(p + e) - resid(p - e)) / 2e-6
         h = jac.T @ jac
@@ -323,11 +421,4 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
             lam *= 10
             if lam > 1e6:
                 break
-    dof = max(len(r) - 9, 1)
-    try:
-        cov = (r @ r) / dof * np.linalg.inv(h)
-        sigma = np.sqrt(np.clip(np.diag(cov), 0, None))
-    except np.linalg.LinAlgError:
-        sigma = np.full(9, np.nan)
-    return GyroRotationFit(p.reshape(3, 3), sigma, float(np.sqrt(np.mean(r * r))), rms0,
-                           len(transitions))
+    return p, r, h, rms0

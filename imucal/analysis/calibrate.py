@@ -19,7 +19,12 @@ from imucal.algo import gravity as grav
 from imucal.algo import multi_position as mp
 from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
-from imucal.algo.gyro_calibration import GSensitivity, fit_gyro_rotations, gyro_bias
+from imucal.algo.gyro_calibration import (
+    GSensitivity,
+    closed_turns,
+    fit_gyro_rotations,
+    gyro_bias,
+)
 from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION as DEFAULT_CALIBRATION
 from imucal.analysis.calibrate_settings import DEFAULT_WINDOW_S
 from imucal.analysis.calibrate_settings import METHODS as METHODS
@@ -93,6 +98,8 @@ class CalibrationResult:
     gyro_reason: str = ""
     gyro_g_sensitivity: GSensitivity | None = None
     """The gyro's g-sensitivity, when the poses show one (gyro bias = its intercept)."""
+    gyro_closed_turns: list[dict] | None = None
+    """``gyro.closed_turns`` (docs/conventions.md §3.3): the full turns the fit used."""
 
     def calibration(self) -> Calibration:
         """The result as the calibration file holds it (:mod:`imucal.io.calibration_file`)."""
@@ -128,6 +135,7 @@ class CalibrationResult:
             else self.multi_fit.between_pose_sigma,
             gyro_reason=self.gyro_reason,
             gyro_g_sensitivity=_g_sensitivity_json(self.gyro_g_sensitivity),
+            gyro_closed_turns=self.gyro_closed_turns,
             initial_still_s=self.init_still_s,
         )
         return Calibration(self.accel_bias, self.accel_matrix, self.gyro_bias, self.gyro_matrix,
@@ -359,19 +367,49 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
         out["reason"] = (f"{len(trans)} rotations between poses; scale and misalignment need "
                          f"{MIN_ROTATIONS} or more moves from one still pose to the next")
         return gb, out
-    gf = fit_gyro_rotations(data.gyro, data.t, gb.bias, trans, u0, u1)
+    turns = closed_turns(data.gyro, data.t, gb.bias, trans, u0, u1)
+    gf = fit_gyro_rotations(data.gyro, data.t, gb.bias, trans, u0, u1, turns=turns,
+                            turn_closure_rad=math.radians(settings.turn_closure_deg))
     if gf.residual_rms < gf.residual_rms_start and _plausible(gf.matrix) \
             and np.all(np.isfinite(gf.sigma)) and gf.sigma.max() < 0.02:
+        n_turns = int((turns > 0).sum())
+        with_turns = (f", {n_turns} of them closed full turns" if n_turns else "")
         out.update(matrix=gf.matrix, sigma=gf.sigma, residual=gf.residual_rms,
                    method=f"bias + scale/misalignment from {gf.transitions} rotations",
-                   reason=f"{gf.transitions} rotations determine all nine entries "
+                   reason=f"{gf.transitions} rotations{with_turns} determine all nine entries "
                           f"(largest 1σ {gf.sigma.max():.2g})")
+        if n_turns and gf.turn_closure_rad is not None:
+            k = np.flatnonzero(turns > 0)
+            sig = gf.turn_closure_sigma_rad
+            out["closed_turns"] = [
+                _closed_turn_json(data, gb.bias, gf.matrix, trans[i], u0[i], int(turns[i]),
+                                  float(c), None if sig is None else float(sig[j]),
+                                  settings.turn_closure_deg)
+                for j, (i, c) in enumerate(zip(k, gf.turn_closure_rad, strict=True))]
     else:
         out["reason"] = (f"the {gf.transitions} rotations between poses do not determine a "
                          "plausible scale/misalignment; kept the bias only")
         warnings.append("the rotations between poses did not give a plausible gyro "
                         "scale/misalignment; kept the bias only")
     return gb, out
+
+
+def _closed_turn_json(data: ImuData, bias: np.ndarray, m: np.ndarray, move: tuple[int, int],
+                      up: np.ndarray, turns: int, closure_rad: float,
+                      closure_sigma_rad: float | None, assumed_deg: float) -> dict:
+    """One entry of ``gyro.closed_turns``: the corrected gyro's angle about the vertical over
+    the turn (signed, the right-hand rule about up) and how far it is from the k·360° turned
+    (negative: short), with the 1σ of that figure that M's uncertainty gives."""
+    a, b = move
+    rate = _apply(m, np.asarray(data.gyro[a:b + 1], float) - bias) @ (up / np.linalg.norm(up))
+    tt = np.asarray(data.t[a:b + 1], float)
+    angle = math.degrees(float(np.sum(0.5 * (rate[1:] + rate[:-1]) * np.diff(tt))))
+    sign = 1.0 if angle >= 0 else -1.0
+    return {"start": int(a), "end": int(b), "turns": turns, "up": [float(x) for x in up],
+            "angle_deg": angle, "closure_deg": sign * math.degrees(closure_rad),
+            "closure_sigma_deg": None if closure_sigma_rad is None
+            else math.degrees(closure_sigma_rad),
+            "assumed_return_deg": assumed_deg}
 
 
 def _ref_temperature(data: ImuData, ivs: list[StillInterval]) -> tuple[dict | None, float | None]:
@@ -566,7 +604,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
         accel_model=accel_model, model_reason=model_reason, model_advice=advice,
         model_candidates=candidates, init_still_s=det.init_still_s,
         reference_temperature_c=t_ref, gyro_reason=gyro["reason"],
-        gyro_g_sensitivity=gb.g_sensitivity,
+        gyro_g_sensitivity=gb.g_sensitivity, gyro_closed_turns=gyro.get("closed_turns"),
     )
 
 

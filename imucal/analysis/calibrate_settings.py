@@ -131,6 +131,9 @@ class CalibrationSettings:
     clip: ClipSettings = DEFAULT_CLIP
     gyro_rotations: bool = True
     use_annotations: bool = True
+    turn_closure_deg: float = 1.0
+    """How well a full turn about the vertical (the Ferraris protocol's) returns to its start
+    heading, deg (1σ): the weight of its closure in the gyro's rotation fit."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -171,6 +174,9 @@ class CalibrationSettings:
                 f"--window {self.window_s:g} s is not shorter than the still start the detector "
                 f"learns its threshold from (--init {self.init_s:g} s): the window must fit "
                 f"inside a hold (default {DEFAULT_WINDOW_S:g} s; holds last 2 s or more)")
+        if not (math.isfinite(self.turn_closure_deg) and 0 < self.turn_closure_deg <= 30):
+            raise ImucalError(f"--turn-closure {self.turn_closure_deg:g}: give how well a full "
+                              "turn returns to its start heading, in degrees (0 < x ≤ 30)")
         if self.threshold_m2_per_s4 is not None and not self.threshold_m2_per_s4 > 0:
             raise ImucalError("--threshold must be positive ((m/s²)²)")
         if self.samples_per_pose is not None and self.samples_per_pose < 2:

@@ -95,6 +95,10 @@ def calibrate_cmd(
     samples_per_pose: Annotated[int | None, typer.Option(
         help="Use only the first N samples of each still interval, and leave out intervals "
         "shorter than N (as imu_tk does; it uses 100).")] = None,
+    turn_closure: Annotated[float, typer.Option(
+        help="How well a full 360° turn about the vertical (the Ferraris protocol's) returns "
+        "to its start heading, deg (1σ): the weight of such turns in the gyro scale fit.")]
+    = DEFAULT_CALIBRATION.turn_closure_deg,
     no_annotations: Annotated[bool, typer.Option(
         "--no-annotations", help="Ignore pose annotations; detect still intervals.")] = False,
     export: Annotated[CalibrationExport | None, typer.Option(
@@ -145,7 +149,7 @@ def calibrate_cmd(
         latitude_deg=latitude, height_m=height, heading_deg=heading, window_s=window, init_s=init,
         threshold_m2_per_s4=threshold, min_still_s=min_still, min_poses=min_poses,
         selection=selection.value, samples_per_pose=samples_per_pose,
-        use_annotations=not no_annotations,
+        use_annotations=not no_annotations, turn_closure_deg=turn_closure,
     )
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range,
                       imu=imu, topic=topic, truth=False)

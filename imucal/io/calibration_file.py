@@ -88,6 +88,8 @@ class CalibrationDetails:
     gyro_g_sensitivity: dict | None = None
     """The gyro's g-sensitivity (``gyro.g_sensitivity``, docs/conventions.md §3.3) when the
     poses showed one; written only then."""
+    gyro_closed_turns: list[dict] | None = None
+    """``gyro.closed_turns`` when the rotation fit used full turns; written only then."""
     initial_still_s: float | None = None
     """Still start the detector threshold came from, s."""
 
@@ -200,6 +202,8 @@ def to_json(cal: Calibration) -> dict[str, Any]:
     }
     if d.gyro_g_sensitivity is not None:
         obj["gyro"]["g_sensitivity"] = d.gyro_g_sensitivity
+    if d.gyro_closed_turns:
+        obj["gyro"]["closed_turns"] = d.gyro_closed_turns
     obj.update({
         "poses": len(d.intervals),
         "samples": d.samples,
