@@ -119,11 +119,15 @@ def capture_cmd(
     # is its own); the simulator's settings check it, with the simulator's own limit
     sim_settings = None
     if source_name == "sim":
-        from imucal.sim.simulator import SimSettings
+        from imucal.sim.simulator import POSE_SCENARIOS, SimSettings
 
+        # a pose scenario's length is its poses (the simulator refuses a duration for it);
+        # capture's --duration still ends the recording
+        sim_duration = duration + 5 if duration and scenario_name not in POSE_SCENARIOS \
+            else None
         sim_settings = SimSettings(scenario=scenario_name, rate_hz=rate,
                                    accel_range_g=accel_range, gyro_range_dps=gyro_range,
-                                   dlpf_cfg=dlpf, duration_s=duration + 5 if duration else None)
+                                   dlpf_cfg=dlpf, duration_s=sim_duration)
     else:
         mpu6050.check_sample_rate(rate, None if fmt_name == "text" else dlpf)
     _refuse_inapplicable(ctx, cap, source_name, fmt_name, guided_name)

@@ -37,23 +37,29 @@ def simulate_cmd(
     seed: Annotated[int, typer.Option(help="Random seed: the same seed gives the same sensor "
                                            "errors, motion and noise.")] = 0,
     rate: Annotated[float | None, typer.Option(
-        help="Sample rate, Hz (1000/(1+SMPLRT_DIV)); default 100, flight 200.")] = None,
+        help="Sample rate, Hz (1000/(1+SMPLRT_DIV)), every scenario: default 100; flight, "
+        "drone and preflight 200.")] = None,
     duration: Annotated[float | None, typer.Option(
-        help="Length in s for static (default 600), flight (default 120) and warm-up "
-        "(default 2700).")] = None,
-    poses: Annotated[int | None, typer.Option(help="multi-position / hand-held: number of "
-                                              "poses.")] = None,
+        help="Length, s: static (default 600), flight (default 120), drone (default 180), "
+        "preflight (default 120), warm-up (default 2700). Refused for six-position, "
+        "multi-position and hand-held: their length is --poses × --samples-per-pose.")] = None,
+    poses: Annotated[int | None, typer.Option(help="multi-position (default 26), hand-held "
+                                              "(default 10): number of poses.")] = None,
     samples_per_pose: Annotated[int | None, typer.Option(
-        help="six/multi-position: samples held in each pose (the thesis used 4000).")] = None,
+        help="six-position, multi-position (default 4000, as the thesis used), hand-held "
+        "(default: held 2–4 s): samples held in each pose.")] = None,
     dlpf: Annotated[int, typer.Option(help="DLPF_CFG 0..6 (3 = 44 Hz bandwidth).")] = 3,
     accel_range: Annotated[int | None, typer.Option(
-        help="Accelerometer range, g: 2, 4, 8, 16 (default 2, flight 8).")] = None,
+        help="Accelerometer range, g: 2, 4, 8, 16 (default 2; flight 8; drone and preflight "
+        "16).")] = None,
     gyro_range: Annotated[int | None, typer.Option(
-        help="Gyro range, deg/s: 250, 500, 1000, 2000 (default 250, flight 500).")] = None,
+        help="Gyro range, deg/s: 250, 500, 1000, 2000 (default 250; flight, drone and "
+        "preflight 500).")] = None,
     latitude: Annotated[float, typer.Option(
         help="Latitude, deg: sets local gravity and the Earth-rate the gyro senses.")] = 50.45,
-    gaps: Annotated[int, typer.Option(help="Dropouts to inject (1–50 samples each, at random "
-                                      "places; overlapping ones merge).")] = 0,
+    gaps: Annotated[int, typer.Option(help="Every scenario: dropouts to inject (1–50 samples "
+                                      "each, at random places; overlapping ones merge); "
+                                      "refused for a recording under 200 samples.")] = 0,
     vibration_g: Annotated[float | None, typer.Option(
         help="drone, preflight: rotor vibration amplitude at full throttle, g (default: drawn "
         "within 0.5–3).", show_default=False)] = None,

@@ -52,6 +52,17 @@ _DEFAULTS = {
     "hand-held": (100.0, None, 2, 250),  # a still start on a table, then poses held by hand
 }
 
+POSE_SCENARIOS = ("six-position", "multi-position", "hand-held")
+"""Scenarios whose length is the poses they hold (``poses`` × ``samples_per_pose``), not a
+duration: ``duration_s`` is refused for them."""
+POSE_COUNT_SCENARIOS = ("multi-position", "hand-held")
+"""Scenarios that take ``poses`` (six-position always holds its six)."""
+MULTIROTOR_SCENARIOS = ("drone", "preflight")
+"""Scenarios that take ``vibration_g`` and ``motor_hz``."""
+MIN_GAP_SAMPLES = 200
+"""A recording shorter than this gets no injected gaps (they start at sample 100 at the
+earliest, and end 10 samples before the last at the latest): ``gaps`` is refused for it."""
+
 _DEFAULT_WARMUP_C = {"static": 0.0, "drone": 6.0, "preflight": 6.0}
 """Self-heating after power-up, °C, where it is not 1.5 (motors and ESCs warm a drone's IMU)."""
 
@@ -123,11 +134,13 @@ class SimSettings:
     seed: int = 0
     rate_hz: float | None = None
     duration_s: float | None = None
-    """static and flight: length of the session, s."""
+    """static, flight, drone, preflight, warm-up: length of the session, s (refused for the
+    pose scenarios, :data:`POSE_SCENARIOS`)."""
     poses: int | None = None
-    """multi-position: number of poses (default 26)."""
+    """multi-position (default 26), hand-held (default 10): number of poses."""
     samples_per_pose: int | None = None
-    """six/multi-position: samples per held pose (default 4000, as in the thesis)."""
+    """six-position, multi-position (default 4000, as in the thesis), hand-held (default: held
+    2–4 s): samples per held pose."""
     accel_range_g: int | None = None
     gyro_range_dps: int | None = None
     dlpf_cfg: int = 3
@@ -187,6 +200,7 @@ class SimSettings:
                                       "samples/s at any DLPF_CFG")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ImucalError("the simulated duration must be positive (seconds)")
+        self._check_applies()
         if (self.poses is not None and self.poses < 1) or (
                 self.samples_per_pose is not None and self.samples_per_pose < 1):
             raise ImucalError("poses and samples per pose must be at least 1")
@@ -206,6 +220,24 @@ class SimSettings:
             raise ImucalError("warm-up: the start and end temperatures must differ, the time "
                               "constant be positive and the run number not negative")
         self._check_size()
+
+    def _check_applies(self) -> None:
+        """An option the scenario does not take is refused, not ignored (session 5, T8)."""
+        sc = self.scenario
+        if self.duration_s is not None and sc in POSE_SCENARIOS:
+            what = "--samples-per-pose" if sc == "six-position" else "--poses and --samples-per-pose"
+            raise ImucalError(f"--duration does not apply to {sc}: its length is the poses it "
+                              f"holds; set {what} instead")
+        if self.poses is not None and sc not in POSE_COUNT_SCENARIOS:
+            raise ImucalError(f"--poses does not apply to {sc} (only to "
+                              f"{' and '.join(POSE_COUNT_SCENARIOS)}); leave it out")
+        if self.samples_per_pose is not None and sc not in POSE_SCENARIOS:
+            raise ImucalError(f"--samples-per-pose does not apply to {sc} (only to "
+                              f"{', '.join(POSE_SCENARIOS)}); use --duration")
+        for name, value in (("--vibration-g", self.vibration_g), ("--motor-hz", self.motor_hz)):
+            if value is not None and sc not in MULTIROTOR_SCENARIOS:
+                raise ImucalError(f"{name} does not apply to {sc} (only to drone and "
+                                  "preflight); leave it out")
 
     def _check_size(self) -> None:
         """Bounds that keep a typo from filling the disk (issue 18): say what the bound is."""
@@ -450,8 +482,12 @@ class Simulation:
         return tj.hand_tremor(seq, lead, rng)
 
     def _gap_mask(self) -> np.ndarray | None:
-        if self.settings.gaps <= 0 or self.n_out < 200:
+        if self.settings.gaps <= 0:
             return None
+        if self.n_out < MIN_GAP_SAMPLES:  # none could be placed: refused, not left out (T8)
+            raise ImucalError(f"--gaps {self.settings.gaps}: the recording has {self.n_out} "
+                              f"samples, and gaps need at least {MIN_GAP_SAMPLES}; simulate "
+                              "longer or leave --gaps out")
         keep = np.ones(self.n_out, bool)
         for _ in range(self.settings.gaps):
             start = int(self.rng.integers(100, self.n_out - 60))

@@ -1,0 +1,77 @@
+"""`simulate`'s options name the scenarios they apply to, and one a scenario does not take is
+refused in one line, not ignored (session 5, T8)."""
+
+import json
+import typing
+
+import pytest
+from conftest import assert_one_line_error, run_here
+
+from imucal.commands.simulate import simulate_cmd
+from imucal.sim.simulator import _DEFAULTS, POSE_SCENARIOS
+
+
+def option_help(name: str) -> str:
+    hints = typing.get_type_hints(simulate_cmd, include_extras=True)
+    return " ".join(hints[name].__metadata__[0].help.split())
+
+
+@pytest.mark.parametrize("scenario", POSE_SCENARIOS)
+def test_duration_is_refused_for_the_pose_scenarios(tmp_path, scenario):
+    out = tmp_path / "p.mcap"
+    proc = run_here("simulate", scenario, "-o", out, "--duration", "20", check=False)
+    assert_one_line_error(proc, f"--duration does not apply to {scenario}", "--samples-per-pose")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("static", "--poses", "3"), "--poses does not apply to static"),
+    (("six-position", "--poses", "3"), "--poses does not apply to six-position"),
+    (("flight", "--samples-per-pose", "100"), "--samples-per-pose does not apply to flight"),
+    (("static", "--vibration-g", "1"), "--vibration-g does not apply to static"),
+    (("warm-up", "--motor-hz", "100"), "--motor-hz does not apply to warm-up"),
+])
+def test_options_a_scenario_does_not_take_are_refused(tmp_path, args, needle):
+    out = tmp_path / "x.mcap"
+    proc = run_here("simulate", args[0], "-o", out, "--duration", "1", *args[1:], check=False) \
+        if args[0] not in POSE_SCENARIOS else \
+        run_here("simulate", *args, "-o", out, "--samples-per-pose", "50", check=False)
+    assert_one_line_error(proc, needle)
+    assert not out.exists()
+
+
+def test_gaps_that_cannot_be_placed_are_refused_and_those_that_can_are_injected(tmp_path):
+    short = tmp_path / "short.mcap"
+    proc = run_here("simulate", "static", "-o", short, "--duration", "1", "--gaps", "50",
+                    check=False)
+    assert_one_line_error(proc, "--gaps 50", "at least 200")
+    assert not short.exists()
+    ok = tmp_path / "ok.mcap"
+    run_here("simulate", "static", "-o", ok, "--duration", "5", "--gaps", "3")
+    info = json.loads(run_here("info", ok, "--json").stdout)
+    assert info["dropped"] > 0 and 1 <= info["gap_count"] <= 3
+
+
+def test_each_options_help_names_the_scenarios_it_applies_to_with_their_defaults():
+    """Checked against the simulator's own table of defaults, so a scenario added or changed
+    there fails here until the help says it."""
+    duration, rate = option_help("duration"), option_help("rate")
+    arange, grange = option_help("accel_range"), option_help("gyro_range")
+    for scenario, (hz, dur, g, dps) in _DEFAULTS.items():
+        if dur is None:
+            assert scenario in POSE_SCENARIOS and scenario in duration.split("Refused for")[1]
+        else:
+            assert f"{scenario} (default {dur:g})" in duration, scenario
+        for text, value, default in ((rate, hz, 100), (arange, g, 2), (grange, dps, 250)):
+            # "default 100; flight, drone and preflight 200": each clause names its value
+            clauses = [c.strip(" ().") for c in text.split("default ", 1)[1].split(";")]
+            assert clauses[0] == f"{default:g}", text
+            named = [c for c in clauses[1:] if scenario in c.split()[:-1]
+                     or f"{scenario}," in c]
+            if value != default:
+                assert len(named) == 1 and named[0].endswith(f" {value:g}"), (scenario, text)
+            else:
+                assert not named, (scenario, text)
+    for scenario in POSE_SCENARIOS:
+        assert scenario in option_help("samples_per_pose")
+    assert "six-position" not in option_help("poses")
