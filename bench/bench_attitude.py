@@ -205,13 +205,20 @@ def _right_or_abstains(r, t: np.ndarray, truth: np.ndarray) -> bool | None:
     return bool(np.all(e < np.maximum(0.005, 2.0 * np.asarray(r.bias_sigma)[sel])))
 
 
-def _coverage(r, t: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
+def _coverage(r, t: np.ndarray, truth: np.ndarray, truth_sigma: np.ndarray | None = None
+              ) -> tuple[float, int]:
     """A method's bias σ against its error (the quaternion filter's, the smoother's): the
     fraction of the samples × axes after the first 10 s with |error| ≤ 2σ, and the axes of the
-    final estimate (fuse --json's gyro_bias.final and final_sigma) within 2σ."""
+    final estimate (fuse --json's gyro_bias.final and final_sigma) within 2σ. ``truth_sigma``
+    (N×3): the truth's own 1σ (BROAD's, :func:`broad_truth_sigma`), added to the method's in
+    quadrature — as if the two errors were independent; where both lean on the same rest
+    samples they are correlated and the test is lenient, so the strict figure (truth exact) is
+    printed beside it."""
     sel = t > t[0] + 10.0
     e = np.abs(np.asarray(r.bias)[sel] - truth[sel])
     sg = np.asarray(r.bias_sigma)[sel]
+    if truth_sigma is not None:  # the truth's own σ, in quadrature (independent errors)
+        sg = np.sqrt(np.square(sg) + np.square(truth_sigma[sel]))
     return float(np.mean(e <= 2.0 * sg)), int(np.sum(e[-1] <= 2.0 * sg[-1]))
 
 
@@ -258,7 +265,7 @@ def _oracle_smoother_yaw_deg(d: ImuData, q_true: np.ndarray, truth_bias: np.ndar
 
 
 def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
-         oracle: bool = False) -> dict:
+         oracle: bool = False, truth_sigma: np.ndarray | None = None) -> dict:
     row: dict[str, Any] = {}
     for m in COMPARED:
         t0 = time.perf_counter()
@@ -274,6 +281,8 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
             row["coverage_s"] = _coverage(r, d.t, truth_bias)
         if m in ("vqf", "vqf-offline"):  # VQF's own biasSigma (fuse --json's sigma)
             row[f"coverage {m}"] = _coverage(r, d.t, truth_bias)
+        if truth_sigma is not None and m in ("vqf", "vqf-offline", "quaternion", "smoother"):
+            row[f"coverage+truth {m}"] = _coverage(r, d.t, truth_bias, truth_sigma)
     row["oracle"] = _oracle_yaw_deg(d, q_true, truth_bias) if oracle else None
     row["oracle_s"] = _oracle_smoother_yaw_deg(d, q_true, truth_bias) if oracle else None
     return row
@@ -354,6 +363,16 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
               f"against its error: {100 * np.mean([c[0] for c in covs]):.1f} % of samples × "
               f"axes after 10 s within 2σ, final estimate {sum(c[1] for c in covs)}/"
               f"{3 * len(covs)} axes")
+    if "coverage+truth smoother" in rows[0][1]:
+        print("with the truth's own 1σ (broad_truth_sigma: its rests' mean noise and the bias' "
+              "random walk between and within them) added in quadrature — lenient where the "
+              "method leans on the same rests, so the strict figures above stand beside it:")
+        for m in ("quaternion", "smoother", "vqf", "vqf-offline"):
+            covs = [row[f"coverage+truth {m}"] for _, row in rows]
+            print(f"  {m:12s} {100 * np.mean([c[0] for c in covs]):5.1f} % of samples × axes "
+                  f"after 10 s within 2σ, final estimate {sum(c[1] for c in covs)}/"
+                  f"{3 * len(covs)} axes; per case "
+                  + " ".join(f"{100 * c[0]:.1f}" for c in covs))
     speeds = {m: np.mean([row[m][3] for _, row in rows]) for m in COMPARED}
     print("  mean speed, M samples/s: " + ", ".join(f"{m} {v / 1e6:.2f}" for m, v in
                                                    speeds.items()))
@@ -400,14 +419,74 @@ def broad_rest_truth(d: ImuData, q_true: np.ndarray, mask: np.ndarray
     return truth, rest, moved
 
 
+def _rest_runs(rest: np.ndarray, m: int) -> list[tuple[int, int]]:
+    """The runs [a, b) of ``rest`` at least ``m`` samples long (those the truth averages)."""
+    dd = np.diff(np.concatenate([[0], rest.astype(int), [0]]))
+    return [(a, b) for a, b in zip(np.flatnonzero(dd == 1).tolist(),
+                                   np.flatnonzero(dd == -1).tolist(), strict=True) if b - a >= m]
+
+
+def broad_truth_sigma(d: ImuData, rest: np.ndarray, rate_random_walk: float | None = None
+                      ) -> tuple[np.ndarray, float, int]:
+    """The 1σ (N×3, rad/s) of :func:`broad_rest_truth`'s truth against the bias itself, and
+    the χ² per degree of freedom of the consecutive rests' differences under the same model
+    (with their number of pairs): the bias a random walk (``rate_random_walk``, rad/s/√s;
+    None: the drift smoother's sensor model), each rest's mean gyro its mean over the rest
+    plus the noise of that mean (batch means of 0.5 s, as the smoother weighs a rest). The
+    truth at t, w₁·M₁ + w₂·M₂ (the two rests' means interpolated at their mean times, one held
+    before the first and after the last), misses b(t) by the Brownian motion's
+    Var(b(t) − Σ wᵢ·b̄ᵢ) = q·(t − 2Σ wᵢ·E min(t, uᵢ) + Σ wᵢwⱼ·E min(uᵢ, uⱼ)), uᵢ uniform over
+    rest i, plus Σ wᵢ²·Var(noise of Mᵢ): within a long rest its ends as well as between rests
+    and beyond them. χ² ≈ 1 says BROAD's rests move as the model says."""
+    from imucal.algo.attitude.drift_smoother import DEFAULT_DRIFT, _mean_variance
+
+    q = (DEFAULT_DRIFT.rate_random_walk if rate_random_walk is None else rate_random_walk) ** 2
+    t = d.t - d.t[0]
+    runs = _rest_runs(rest, int(2.0 * d.rate_hz))
+    if not runs:
+        return np.full((d.n, 3), np.inf), float("nan"), 0
+    lo = np.array([t[a] for a, _ in runs])
+    hi = np.array([t[b - 1] for _, b in runs])
+    tc = np.array([t[a:b].mean() for a, b in runs])
+    v = np.array([_mean_variance(d.gyro[a:b], d.rate_hz, 0.5) for a, b in runs])  # K×3
+    means = np.array([d.gyro[a:b].mean(axis=0) for a, b in runs])
+    k = len(runs)
+    i1 = np.clip(np.searchsorted(tc, t) - 1, 0, k - 1)
+    i2 = np.minimum(i1 + 1, k - 1)
+    span = np.where(i2 > i1, tc[i2] - tc[i1], 1.0)
+    w2 = np.where(i2 > i1, np.clip((t - tc[i1]) / span, 0.0, 1.0), 0.0)
+    w1 = 1.0 - w2
+
+    def e_min_t(i: np.ndarray) -> np.ndarray:  # E min(t, u), u uniform over rest i
+        a, b = lo[i], hi[i]
+        inside = ((t * t - a * a) / 2.0 + t * (b - t)) / np.maximum(b - a, 1e-12)
+        return np.where(t <= a, t, np.where(t >= b, (a + b) / 2.0, inside))
+
+    e_self = lo + (hi - lo) / 3.0  # E min(u, u'), u, u' uniform over the same rest
+    e_cross = (lo[i1] + hi[i1]) / 2.0  # rest i1 before rest i2: E min = E u₁
+    var_b = (t - 2.0 * (w1 * e_min_t(i1) + w2 * e_min_t(i2)) + w1 ** 2 * e_self[i1]
+             + w2 ** 2 * e_self[i2] + 2.0 * w1 * w2 * np.where(i2 > i1, e_cross, e_self[i1]))
+    var = q * np.maximum(var_b, 0.0)[:, None] + w1[:, None] ** 2 * v[i1] \
+        + (w2 ** 2 * (i2 > i1))[:, None] * v[i2]
+    # the consecutive rests: Var(M₂ − M₁) = q·(tc₂ − tc₁ − (L₁ + L₂)/6) + the two means'
+    # noise (E(b̄₂ − b̄₁)² of the Brownian motion, L a rest's length)
+    if k < 2:
+        return np.sqrt(var), float("nan"), 0
+    dm = np.diff(means, axis=0)
+    dv = q * (np.diff(tc) - (hi[:-1] - lo[:-1]) / 6.0 - (hi[1:] - lo[1:]) / 6.0)[:, None] \
+        + v[:-1] + v[1:]
+    return np.sqrt(var), float(np.mean(dm ** 2 / dv)), k - 1
+
+
 def broad_bias_yaw() -> None:
     """BROAD with yaw drift and bias error (truth bias: :func:`broad_rest_truth`)."""
     rows = []
     moved = []
     for d, q_true, mask in trials():
         truth, rest, mv = broad_rest_truth(d, q_true, mask)
-        moved.append((d.name, float(rest.sum()) / d.rate_hz, mv))
-        rows.append((d.name, _row(d, q_true, truth, mask)))
+        ts, chi2, pairs = broad_truth_sigma(d, rest)
+        moved.append((d.name, float(rest.sum()) / d.rate_hz, mv, ts, chi2, pairs))
+        rows.append((d.name, _row(d, q_true, truth, mask, truth_sigma=ts)))
     print("\nBROAD bias truth: the mean gyro over the trial's rests (not `movement`, optical "
           f"rate over 0.5 s < {BROAD_REST_RATE_DPS:g} deg/s, each rest ≥ 2 s), interpolated in "
           "time between them — at rest the gyro reads its bias. Not the median of gyro − "
@@ -415,8 +494,15 @@ def broad_bias_yaw() -> None:
           "differentiation noise and the gyro's 1.065 mrad/s count step), nor a rest's median "
           "(it snaps to a count). How far the bias moved from the first rest to the last, the "
           "truth's own uncertainty between them:")
-    for name, secs, mv in moved:
-        print(f"  {name[:34]:34s} rest {secs:5.1f} s, first vs last rest {mv * 1e3:5.2f} mrad/s")
+    for name, secs, mv, ts, chi2, pairs in moved:
+        print(f"  {name[:34]:34s} rest {secs:5.1f} s, first vs last rest {mv * 1e3:5.2f} mrad/s,"
+              f" truth 1σ median {np.median(ts) * 1e3:5.3f} max {ts.max() * 1e3:5.3f} mrad/s, "
+              f"consecutive rests χ²/dof {chi2:4.2f} ({pairs} pairs)")
+    n_p = sum(m[5] for m in moved)
+    chi = sum(m[4] * m[5] for m in moved if m[5]) / max(n_p, 1)
+    print(f"  the truth's 1σ (broad_truth_sigma): its rests' mean noise and the bias' random "
+          f"walk at the sensor model's rate, which BROAD's own consecutive rests confirm: χ²/dof "
+          f"{chi:.2f} over {n_p} pairs × 3 axes")
     _print_rows("BROAD: inclination RMSE over movement, yaw drift, bias error against the rests' "
                 "truth", rows)
 

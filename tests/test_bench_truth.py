@@ -63,3 +63,41 @@ def test_broad_rests_agree_from_start_to_end():
         assert rest.sum() / d.rate_hz > 60.0, d.name
         assert moved < 0.0006, (d.name, moved)
         assert est.shape == (d.n, 3) and np.all(np.isfinite(est))
+
+
+def test_truth_sigma_is_the_truths_error():
+    """broad_truth_sigma's 1σ is what the rests' truth misses a random-walk bias by: a still
+    gyro (the bias a random walk of 2e-5 rad/s/√s, white noise 2 mrad/s at 100 Hz), rests at
+    0–20 s, 50–60 s and 85–100 s of 120 s, 300 draws: the truth's error over its σ has a mean
+    square within 0.8–1.3 inside a rest, at a rest's end, between rests and held after the
+    last; without the random walk the σ misses it (mean square > 2 between the rests), and
+    the consecutive rests' χ²/dof is ≈ 1."""
+    from imucal.algo.attitude.offline_bias import bias_trajectory
+    from imucal.io.imu_data import ImuData
+
+    bench = _bench()
+    rate, n, draws, rw = 100.0, 12000, 300, 2e-5
+    t = np.arange(n) / rate
+    rest = ((t < 20) | ((t >= 50) & (t < 60)) | ((t >= 85) & (t < 100)))
+    rng = np.random.default_rng(7)
+    probes = {"inside": 1000, "end": 1999, "between": 3500, "after": 11500}
+    z2 = {k: [] for k in probes}
+    z2_no_rw, chis = [], []
+    for _ in range(draws):
+        b = np.cumsum(rng.normal(0.0, rw / np.sqrt(rate), (n, 3)), axis=0)
+        gyro = b + rng.normal(0.0, 0.002, (n, 3))
+        d = ImuData(t=t, accel=np.tile([0.0, 0.0, 9.81], (n, 1)), gyro=gyro, temp=None,
+                    rate_hz=rate, source="test", name="still")
+        truth = bias_trajectory(t, gyro, rest, min_samples=int(2 * rate))
+        sg, chi2, pairs = bench.broad_truth_sigma(d, rest, rw)
+        assert pairs == 2
+        chis.append(chi2)
+        for k, i in probes.items():
+            z2[k].append(((truth[i] - b[i]) / sg[i]) ** 2)
+        sg0, _, _ = bench.broad_truth_sigma(d, rest, 1e-9)
+        z2_no_rw.append(((truth[probes["between"]] - b[probes["between"]])
+                         / sg0[probes["between"]]) ** 2)
+    for k in probes:
+        assert 0.8 < np.mean(z2[k]) < 1.3, (k, np.mean(z2[k]))
+    assert np.mean(z2_no_rw) > 2.0
+    assert 0.8 < np.mean(chis) < 1.3, np.mean(chis)
