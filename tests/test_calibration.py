@@ -709,7 +709,7 @@ def test_ferraris_full_turns_close_at_360(tmp_path):
                   "gx": df.gyr_x, "gy": df.gyr_y, "gz": df.gyr_z}).to_csv(csv, index=False)
     out = json.loads(run_here("calibrate", csv, "--gyro-unit", "dps", "--json").stdout)
     turns = out["gyro"]["closed_turns"]
-    assert len(turns) == 3 and "3 of them closed full turns" in out["gyro"]["reason"]
+    assert len(turns) == 3 and "(3 of them closed full turns)" in out["gyro"]["reason"]
     for name, tr in zip(("x_rot", "y_rot", "z_rot"), turns, strict=True):
         assert abs(tr["start"] - regions[name]["start"]) < 5
         assert abs(tr["end"] - regions[name]["end"]) < 5

@@ -373,7 +373,7 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
     if gf.residual_rms < gf.residual_rms_start and _plausible(gf.matrix) \
             and np.all(np.isfinite(gf.sigma)) and gf.sigma.max() < 0.02:
         n_turns = int((turns > 0).sum())
-        with_turns = (f", {n_turns} of them closed full turns" if n_turns else "")
+        with_turns = (f" ({n_turns} of them closed full turns)" if n_turns else "")
         out.update(matrix=gf.matrix, sigma=gf.sigma, residual=gf.residual_rms,
                    method=f"bias + scale/misalignment from {gf.transitions} rotations",
                    reason=f"{gf.transitions} rotations{with_turns} determine all nine entries "

@@ -217,6 +217,18 @@ def _print_table(r, obj: dict) -> None:
           "full": "removed (vertical and horizontal)"}[r.earth_rate]
     console.print(f"  gyro: {r.gyro_method}; Earth rate {er}"
                   + (f" ({r.gyro_reason})" if r.gyro_reason else ""))
+    g_sens = obj["gyro"].get("g_sensitivity")
+    if g_sens is not None:  # rad/s per m/s² → deg/s per g, the datasheets' unit
+        per_g = np.degrees(np.abs(np.asarray(g_sens["matrix"]))).max(axis=1) * r.gravity
+        console.print("  gyro g-sensitivity (still readings depend on orientation; bias = "
+                      "the reading at zero g, 1σ from what G·a leaves): largest "
+                      + ", ".join(f"{ax} {v:.3f}" for ax, v in zip("xyz", per_g, strict=True))
+                      + " deg/s per g (gyro.g_sensitivity; not applied by the file's model)")
+    for turn in obj["gyro"].get("closed_turns") or []:
+        console.print(f"  full turn at samples {turn['start']}–{turn['end']}: "
+                      f"{turn['angle_deg']:+.2f}° ({turn['closure_deg']:+.2f}° from "
+                      f"{360 * turn['turns']}°, 1σ {turn['closure_sigma_deg']:.2f}° "
+                      f"+ {turn['assumed_return_deg']:g}° return)")
     if "i2cdevlib" in obj:
         console.print("  i2cdevlib (paste into setup(), after mpu.initialize()):")
         for line in obj["i2cdevlib"]["arduino"]:
