@@ -27,7 +27,12 @@ after 10 s, and the axes of the final estimate (``fuse --json``'s ``gyro_bias.fi
 the trial, itself uncertain by 0.1–1.5 mrad/s (the differentiated optical rate's noise, the
 gyro's 1.065 mrad/s count steps), more than the σ after a rest; it is now the rests' mean gyro
 (the first and the last rest of a trial differ by 0.02–0.53 mrad/s, printed per trial). VQF's own
-σ (``biasSigma``) is scored the same way.
+σ (``biasSigma``) is scored the same way. On BROAD the coverage is also printed with the truth's
+own 1σ added in quadrature (:func:`broad_truth_sigma`: the rests' mean noise, and the bias'
+random walk between, within and beyond the rests, 0.06–0.18 mrad/s — as large as the
+smoother's σ — at the sensor model's rate, which BROAD's consecutive rests confirm, χ²/dof
+≈ 1.1 over 29 pairs); lenient where a method leans on the same rests (correlated errors), so
+the strict figure stands beside it.
 The same two figures for the smoother: its floor is :func:`smooth` itself with the true bias as
 its offline bias trajectory (the zero-phase integration that gives its heading, and its blend),
 its coverage from its bias σ over time (``fuse --json``'s ``gyro_bias`` for the smoother). The
