@@ -454,15 +454,16 @@ def test_batch_fuse_keeps_each_files_warnings_in_the_table_and_the_summaries(tmp
 
 
 def test_batch_fuse_table_leaves_out_a_bias_column_no_file_has(tmp_path, monkeypatch):
-    """`batch fuse --method complementary` showed a gyro-bias x/y/z column of "—" only (the
-    method estimates none); it is left out of the console table, while a method with one keeps
-    it with the numbers of --json, and the summary CSV's columns are those of the parameters
+    """`batch fuse --method accel` (no gyro bias estimate) showed a gyro-bias x/y/z column of
+    "—" only; it is left out of the console table, while a method with one keeps it with the
+    numbers of --json — complementary's being the pre-flight bias it subtracted
+    (docs/conventions.md §3.5) — and the summary CSV's columns are those of the parameters
     (docs/batch.md), whatever the table shows."""
     import csv
 
     flight = ROOT / "sample_logs" / "flight.mcap"
     monkeypatch.setenv("COLUMNS", "200")
-    for method, has_bias in (("complementary", False), ("quaternion", True)):
+    for method, has_bias in (("accel", False), ("complementary", True), ("quaternion", True)):
         args = ("batch", "fuse", str(flight), "--method", method, "--workers", "0")
         doc = json.loads(run_here(*args, "--json").stdout)
         out = tmp_path / f"{method}.csv"

@@ -142,18 +142,36 @@ def test_the_permanent_yaw_note_is_a_note_not_a_warning():
     assert not any("yaw comes from" in w for w in out["warnings"])
 
 
-def test_the_gyro_method_prints_no_bias_estimate_of_its_own():
-    """The gyro method learns no bias of its own: its summary said "gyro bias estimate at the
-    end: [0.0, 0.0, 0.0]" of a log that does not start still. Without a pre-flight rest it says
-    none and --json's gyro_bias_estimate and gyro_bias are null (not zeros: docs/conventions.md
-    §3.5, the keys kept); a filter that estimates one still prints it."""
-    log = ROOT.parent / "shared" / "data" / "flight_logs" / "test.BIN"
-    if not log.exists():
-        pytest.skip("shared flight logs not present")
-    proc = run_here("fuse", log, "--method", "gyro")
+PRE_FLIGHT = ("gyro", "complementary", "compensation")
+
+
+def no_rest_csv(tmp_path):
+    """The shipped flight from 5.5 s on (its still start cut off): no rest to take a pre-flight
+    bias from."""
+    import dataclasses
+
+    from imucal.io.imu_csv import write_imu_csv
+    from imucal.io.load import load_imu
+
+    data = load_imu(FLIGHT)
+    a, b = 1098, 3399
+    path = tmp_path / "norest.csv"
+    write_imu_csv(path, dataclasses.replace(data, t=data.t[a:b] - data.t[a], accel=data.accel[a:b],
+                                            gyro=data.gyro[a:b], temp=data.temp[a:b]))
+    return path
+
+
+@pytest.mark.parametrize("method", PRE_FLIGHT)
+def test_no_pre_flight_rest_is_no_bias_estimate(tmp_path, method):
+    """The methods that learn no bias of their own: without a pre-flight rest their summary
+    says none (the gyro method's said "gyro bias estimate at the end: [0.0, 0.0, 0.0]") and
+    --json's gyro_bias_estimate and gyro_bias are null (not zeros: docs/conventions.md §3.5,
+    the keys kept); a filter that estimates one still prints it."""
+    path = no_rest_csv(tmp_path)
+    proc = run_here("fuse", path, "--method", method)
     assert "gyro bias estimate at the end" not in proc.stdout, proc.stdout
     assert "gyro bias estimate: none (no pre-flight rest" in proc.stdout, proc.stdout
-    out = json.loads(run_here("fuse", log, "--method", "gyro", "--json").stdout)
+    out = json.loads(run_here("fuse", path, "--method", method, "--json").stdout)
     assert {"gyro_bias_estimate", "gyro_bias"} <= out.keys()
     assert out["gyro_bias_estimate"] is None and out["gyro_bias"] is None
     assert "no pre-flight gyro bias removed" in " ".join(out["notes"])
@@ -161,24 +179,41 @@ def test_the_gyro_method_prints_no_bias_estimate_of_its_own():
     assert "gyro bias estimate at the end: [" in proc.stdout, proc.stdout
 
 
-def test_the_gyro_methods_estimate_is_the_pre_flight_bias_it_removed():
-    """A bias subtracted is an estimate: on the sample flight (still for its first 5 s) --method
-    gyro's gyro_bias_estimate is the pre-flight bias, constant over gyro_bias, and it is the
+def test_a_flight_log_without_a_rest_has_no_gyro_bias_estimate():
+    """The same on a real flight log that does not start still (ArduPilot's test.BIN)."""
+    log = ROOT.parent / "shared" / "data" / "flight_logs" / "test.BIN"
+    if not log.exists():
+        pytest.skip("shared flight logs not present")
+    for method in PRE_FLIGHT:
+        out = json.loads(run_here("fuse", log, "--method", method, "--json").stdout)
+        assert out["gyro_bias_estimate"] is None and out["gyro_bias"] is None, method
+
+
+@pytest.mark.parametrize("method", PRE_FLIGHT)
+def test_the_estimate_is_the_pre_flight_bias_removed(method):
+    """A bias subtracted is an estimate: on the sample flight (still for its first 5 s) the
+    gyro, complementary and compensation methods' gyro_bias_estimate is the pre-flight bias
+    they subtracted (the one in their notes), constant over gyro_bias, and it is the
     simulator's drawn bias (the raw session: −5.21/18.76/17.16 deg/s) to 0.02 deg/s (the
-    Earth's rate, 0.004 deg/s, and the noise of a 5 s mean are all that is left)."""
+    Earth's rate, 0.004 deg/s, and the noise of a 5 s mean are all that is left). The three
+    subtract the same bias, so they report the same estimate."""
     import numpy as np
 
     from imucal.io.load import load_imu
 
-    out = json.loads(run_here("fuse", FLIGHT, "--method", "gyro", "--json").stdout)
+    out = json.loads(run_here("fuse", FLIGHT, "--method", method, "--json").stdout)
     est = np.array(out["gyro_bias_estimate"])
     truth = np.array(load_imu(FLIGHT).truth_params["gyro_bias"])
     assert np.all(np.abs(est - truth) < np.radians(0.02)), np.degrees(est - truth)
+    assert f"pre-flight gyro bias removed: {np.round(np.degrees(est), 4).tolist()} deg/s" in \
+        out["notes"], out["notes"]
     gb = out["gyro_bias"]
     assert gb["units"] == "rad/s" and gb["sigma"] is None
     assert np.array_equal(np.array(gb["estimate"]), np.tile(est, (len(gb["t_s"]), 1)))
     assert gb["final"] == out["gyro_bias_estimate"]
-    proc = run_here("fuse", FLIGHT, "--method", "gyro")
+    gyro = json.loads(run_here("fuse", FLIGHT, "--method", "gyro", "--json").stdout)
+    assert out["gyro_bias_estimate"] == gyro["gyro_bias_estimate"]
+    proc = run_here("fuse", FLIGHT, "--method", method)
     shown = np.round(np.degrees(est), 4).tolist()
     assert f"gyro bias estimate: the pre-flight one it removed, constant: {shown}" in \
         proc.stdout, proc.stdout

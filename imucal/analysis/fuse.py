@@ -68,9 +68,9 @@ class FuseResult:
     method: str
     q: np.ndarray
     bias: np.ndarray | None
-    """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one (the gyro
-    method's: the pre-flight bias it subtracted, constant, a read-only N×3 view of its 3
-    values; None when it subtracted none)."""
+    """Gyro bias estimate (N×3 or 3), rad/s, when the method estimates one (the gyro,
+    complementary and compensation methods': the pre-flight bias they subtracted, constant, a
+    read-only N×3 view of its 3 values (:func:`_subtracted`); None when they subtracted none)."""
     notes: list[str] = field(default_factory=list)
     bias_sigma: np.ndarray | None = None
     """1σ of the bias estimate (N×3), rad/s, when the method gives one."""
@@ -197,17 +197,23 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
         # g − b a block at a time, the constant bias a read-only view (issue 19 item 5)
         q = euler_kinematics(g, t, q0, bias=b) if s.kinematics == "euler" else \
             strapdown(g, t, q0, bias=b)
-        # its estimate is the pre-flight bias it subtracted; none subtracted: no estimate
-        # (None, fuse --json's null), not zeros (docs/conventions.md §3.5)
-        return FuseResult("gyro", q, np.broadcast_to(b, (len(t), 3)) if removed else None,
-                          notes, warnings=warnings)
-    b = _bias0(data, s.initial_bias, notes, warnings)
+        return FuseResult("gyro", q, _subtracted(b, removed, len(t)), notes,
+                          warnings=warnings)
+    b, removed = _removed(data, s.initial_bias, notes, warnings)
     k = s.gain_at(fs)
     if s.time_constant_s is not None:
         notes.append(f"T = {s.time_constant_s:g} s is K = {k:.6g} at {fs:g} Hz")
     return FuseResult("complementary", complementary(g, a, t, k, bias=b,
-                                                     max_dt=step_cap(fs)), None, notes,
-                      warnings=warnings)
+                                                     max_dt=step_cap(fs)),
+                      _subtracted(b, removed, len(t)), notes, warnings=warnings)
+
+
+def _subtracted(b: np.ndarray, removed: bool, n: int) -> np.ndarray | None:
+    """The bias estimate of a method that learns none of its own (gyro, complementary,
+    compensation): the pre-flight bias it subtracted, constant (a read-only N×3 view, no
+    N×3 array: issue 19 item 5); none subtracted: no estimate (None, fuse --json's null), not
+    zeros (docs/conventions.md §3.5)."""
+    return np.broadcast_to(b, (n, 3)) if removed else None
 
 
 def gap_starts(t: np.ndarray, cap_s: float) -> np.ndarray:
@@ -321,12 +327,13 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             return _simple(data, s, notes)
     warnings: list[str] = []
     if isinstance(s, CompensationFuse):
-        b = _bias0(data, s.initial_bias, notes, warnings)
+        b, removed = _removed(data, s.initial_bias, notes, warnings)
         if s.form == "vector":  # gyro − b a block at a time (memory, issue 19 item 5)
             q = compensation(g, a, t, fs, s.order, s.time_constant_s, bias=b)
         else:
             q = compensation_euler(g, a, t, fs, s.order, s.time_constant_s, bias=b)
-        return FuseResult("compensation", q, None, notes, warnings=warnings)
+        return FuseResult("compensation", q, _subtracted(b, removed, len(t)), notes,
+                          warnings=warnings)
     if isinstance(s, QuaternionFuse):
         rest_sigma = np.zeros(3)
         b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)

@@ -180,7 +180,7 @@ def fuse_cmd(
     if rmse is not None:
         console.print(f"  inclination RMSE {escape(_against(data.name, reference))}: "
                       f"[bold]{rmse:.3f}°[/]")
-    if result.method == "gyro":
+    if result.method in PRE_FLIGHT_BIAS_METHODS:
         # its estimate (--json's gyro_bias_estimate) is the pre-flight one it subtracted (the
         # note above), constant, or none (null): it learns none of its own
         if result.bias is None:
@@ -201,6 +201,11 @@ def fuse_cmd(
     console.print(f"  note: {escape(YAW_NOTE)}")
     if output is not None:
         console.print(f"[green]wrote[/] {escape(str(output))}")
+
+
+PRE_FLIGHT_BIAS_METHODS = ("gyro", "complementary", "compensation")
+"""The methods that learn no gyro bias of their own: their estimate is the pre-flight bias they
+subtracted (docs/conventions.md §3.5)."""
 
 
 def _reference_kind(reference: Path | None, q_true) -> str | None:
