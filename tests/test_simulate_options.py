@@ -75,3 +75,19 @@ def test_each_options_help_names_the_scenarios_it_applies_to_with_their_defaults
     for scenario in POSE_SCENARIOS:
         assert scenario in option_help("samples_per_pose")
     assert "six-position" not in option_help("poses")
+
+
+def test_gaps_that_merged_are_said_and_counted_as_info_counts_them(tmp_path):
+    """40 gaps of 1–50 samples in a 5 s recording overlap: fewer are in it than asked, and the
+    command says how many (the count info reads from the written session); none merged: no
+    word."""
+    crowded = tmp_path / "crowded.mcap"
+    proc = run_here("simulate", "static", "-o", crowded, "--duration", "5", "--gaps", "40")
+    info = json.loads(run_here("info", crowded, "--json").stdout)
+    assert 1 <= info["gap_count"] < 40
+    assert f"warning: --gaps 40: {info['gap_count']} gap(s) in the recording" in \
+        " ".join(proc.stderr.split()), proc.stderr
+    spread = tmp_path / "spread.mcap"
+    proc = run_here("simulate", "static", "-o", spread, "--duration", "60", "--gaps", "3")
+    assert json.loads(run_here("info", spread, "--json").stdout)["gap_count"] == 3
+    assert "warning" not in proc.stderr, proc.stderr

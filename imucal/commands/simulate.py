@@ -15,6 +15,7 @@ from imucal.commands.common import (
     err_console,
     progress_shown,
     status_console,
+    warn,
 )
 from imucal.session.compression import Compression
 from imucal.sim.scenarios import Scenario
@@ -58,7 +59,8 @@ def simulate_cmd(
     latitude: Annotated[float, typer.Option(
         help="Latitude, deg: sets local gravity and the Earth-rate the gyro senses.")] = 50.45,
     gaps: Annotated[int, typer.Option(help="Every scenario: dropouts to inject (1–50 samples "
-                                      "each, at random places; overlapping ones merge); "
+                                      "each, at random places; overlapping ones merge, "
+                                      "and a warning says how many are left); "
                                       "refused for a recording under 200 samples.")] = 0,
     vibration_g: Annotated[float | None, typer.Option(
         help="drone, preflight: rotor vibration amplitude at full throttle, g (default: drawn "
@@ -106,6 +108,9 @@ def simulate_cmd(
                               scale_tempco_ppm_per_c=scale_tempco),
     )
     sim = simulate(settings)
+    if sim.gaps_placed() < gaps:  # said, not silent (session 5, T8)
+        warn(f"--gaps {gaps}: {sim.gaps_placed()} gap(s) in the recording, the others overlapped "
+             "and merged into them (a longer recording spreads them)")
     with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
                   TimeRemainingColumn(), console=err_console, transient=True,
                   disable=sim.n_out < PROGRESS_SAMPLES or not progress_shown()) as progress:

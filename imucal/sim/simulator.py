@@ -494,6 +494,14 @@ class Simulation:
             keep[start : start + int(self.rng.integers(1, 51))] = False
         return keep  # gaps that overlap (a short recording, many gaps) merge into longer ones
 
+    def gaps_placed(self) -> int:
+        """The dropouts in the stream: ``settings.gaps`` less those that merged with another
+        (overlapping or touching ones are one gap)."""
+        if self.keep is None:
+            return 0
+        lost = ~self.keep
+        return int(np.count_nonzero(lost[1:] & ~lost[:-1]) + lost[0])
+
     # ---------------------------------------------------------------- annotations and truth
     def pose_annotations(self) -> list[Pose]:
         """Still spans as device-counter ranges (0.2 s trimmed at each end)."""
