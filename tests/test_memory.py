@@ -593,3 +593,30 @@ def test_strapdown_blocks_equal_strapdown(n):
         for s, e, q in strapdown_blocks(g, t, q0, bias):
             got[s:e] = q
         assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("seconds,rate", [(70.0, 1000.0), (60.0, 100.0)])
+def test_blend_weight_in_blocks_equals_whole_arrays(sim_dir, seconds, rate):
+    """The smoother's blend weight with frame I integrated a block at a time (twice), the
+    bias as N×3 or as a function of its rows and its σ as N×3 or as bias_power, equals
+    blend_weight_whole (frame I held, decimate_whole) to the bit; a simulated flight with a
+    gyro scale uncertainty of 0.3, where the weight is inside (0, 1) and moves with σ."""
+    from conftest import make_session
+
+    from imucal.algo.attitude import smoother
+    from imucal.io.load import load_imu
+
+    d = load_imu(make_session(sim_dir, f"blend_flight_{rate:g}", scenario="flight", seed=4,
+                              duration_s=seconds, rate_hz=rate))
+    rng = np.random.default_rng(2)
+    bias = rng.normal(0, 0.002, (d.n, 3))
+    sigma = np.abs(rng.normal(0, 0.05, (d.n, 3)))
+    want = smoother.blend_weight_whole(d.gyro, d.accel, d.t, d.rate_hz, bias, 3.0, 0.3, sigma)
+    assert 0.0 < want < 1.0
+    assert smoother.blend_weight(d.gyro, d.accel, d.t, d.rate_hz, bias, 3.0, 0.3,
+                                 sigma) == want
+    assert smoother.blend_weight(d.gyro, d.accel, d.t, d.rate_hz, lambda a, z: bias[a:z], 3.0,
+                                 0.3, bias_sq=smoother.bias_power(lambda a, z: sigma[a:z],
+                                                                  d.n)) == want
+    assert smoother.blend_weight(d.gyro, d.accel, d.t, d.rate_hz, bias[0], 3.0, 0.3) == \
+        smoother.blend_weight_whole(d.gyro, d.accel, d.t, d.rate_hz, bias[0], 3.0, 0.3)

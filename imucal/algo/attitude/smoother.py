@@ -606,6 +606,71 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     return float(np.clip(np.sum(om2 * (sx - (1.0 + om2 ** 2) * sv) / d) / den, 0.0, 1.0))
 
 
+def blend_weight_whole(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                       bias: np.ndarray, tau_s: float, gyro_scale_sigma: float,
+                       bias_sigma: np.ndarray | None = None, bias_time_s: float = 100.0
+                       ) -> float:
+    """:func:`blend_weight` from frame I (N×4) held whole and :func:`decimate_whole`: its
+    plain version, kept for the test that they agree."""
+    from scipy import signal
+
+    n = len(t)
+    if n < 64 or tau_s <= 0:
+        return 0.0
+    q_i = strapdown(gyro, t, np.array([1.0, 0.0, 0.0, 0.0]), bias=bias)  # no N×3 gyro − bias
+    a_i = kernels.rotate(q_i, accel)
+    # in a_i's memory (rotate's output, C-contiguous, the quotient's layout): issue 19 item 5
+    u = np.divide(a_i, np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9), out=a_i)
+    m = u.mean(axis=0)
+    if not np.linalg.norm(m) > 0:
+        return 0.0
+    m = m / np.linalg.norm(m)
+    e1 = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(m, e1)
+    # einsum, not BLAS (its threads stall on a loaded machine: 0.09–0.4 s per product at 1 M)
+    x = np.einsum("nj,kj->nk", u, np.stack([e1, e2]))
+    del u, a_i
+    # the spectra only matter up to a few tens of ω_c (above it every term of the integrals
+    # falls as Ω⁻² or faster): taken at fs_d ≈ 100 f_c after an anti-alias low-pass
+    # (_decimate, its response at f_c 1 − 4·10⁻⁴; BROAD's 100 Hz: 13× fewer samples for
+    # Welch, its 60 s resolution kept)
+    r = max(1, min(int(rate_hz // (100.0 * math.sqrt(2.0) / (2.0 * math.pi * tau_s))),
+                   n // 256))
+    fs_d = rate_hz / r
+    x = decimate_whole(x, r)
+    seg = min(len(x), int(60.0 * fs_d))
+    f, px = signal.welch(x, fs=fs_d, nperseg=seg, axis=0)
+    del x
+    w_i = np.empty((n, 3))  # the rate in frame I, a block at a time; about its vertical m
+    for a in range(0, n, quat.BLOCK):
+        rows = slice(a, a + quat.BLOCK)
+        w_i[rows] = kernels.rotate(q_i[rows], gyro[rows] - (bias[rows] if np.ndim(bias) == 2
+                                                             else bias))
+    del q_i
+    p_m = np.einsum("nj,j->n", w_i, m)
+    w_h = w_i  # less its part about the vertical m, in place: it turns frame I, no tilt
+    for c in range(3):
+        w_h[:, c] -= p_m * m[c]
+    del p_m
+    _, pg = signal.welch(decimate_whole(w_h, r), fs=fs_d, nperseg=seg, axis=0)
+    w = 2.0 * math.pi * f[1:]
+    sx = px[1:].sum(axis=1)
+    sv = gyro_scale_sigma ** 2 * pg[1:].sum(axis=1) / w ** 2
+    if bias_sigma is not None:  # the bias error, Gauss–Markov over bias_time_s, integrated
+        sb2 = float(np.mean(np.sum(np.square(bias_sigma[np.isfinite(bias_sigma).all(axis=1)]),
+                                   axis=1))) if np.isfinite(bias_sigma).any() else 0.0
+        sv = sv + 2.0 * sb2 * bias_time_s / (1.0 + (w * bias_time_s) ** 2) / w ** 2 / (2 * math.pi)
+    om2 = (w * tau_s / math.sqrt(2.0)) ** 2  # Ω², ω_c = √2/τ
+    d = (1.0 + om2 ** 2) ** 2
+    den = float(np.sum(om2 ** 2 * sx / d))
+    if not den > 0:
+        return 0.0
+    return float(np.clip(np.sum(om2 * (sx - (1.0 + om2 ** 2) * sv) / d) / den, 0.0, 1.0))
+
+
+
+
 def _decimate(x: np.ndarray, r: int, passes: int = 4) -> np.ndarray:
     """x (N×C) low-passed by ``passes`` centred moving means of r rows (sidelobes below
     0.22⁴ ≈ 2·10⁻³: vibration folded into the low frequencies stays out) and every r-th row
