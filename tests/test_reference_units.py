@@ -88,7 +88,9 @@ def test_reference_on_the_csv_inputs_own_clock(tmp_path):
     reference on the same clock was compared 10 s out of phase (41.1° for offline VQF on the
     shipped flight's last 20 s, 2.23° in phase), with only a coverage note. Now read on the
     input's clock when its t range overlaps that clock's more than the re-zeroed one; a
-    reference in seconds from the first sample still reads as before."""
+    reference in seconds from the first sample still reads as before. Scored with the
+    smoother: the cut starts in flight with the uncalibrated board's ≈19 deg/s bias and no
+    rest for a pre-flight bias, which offline VQF (bias limit ±2 deg/s) cannot follow."""
     from conftest import run_here
 
     from imucal.io.imu_csv import write_imu_csv
@@ -103,13 +105,13 @@ def test_reference_on_the_csv_inputs_own_clock(tmp_path):
     write_reference_csv(from_zero, data.t[k:] - data.t[k], data.truth_q[k:])
     scores = []
     for ref in (same_clock, from_zero):
-        r = run_here("fuse", str(late), "--reference", str(ref), "--method", "vqf-offline",
+        r = run_here("fuse", str(late), "--reference", str(ref), "--method", "smoother",
                      "--json")
         out = json.loads(r.stdout)
         assert not any("covers" in w for w in out["warnings"]), out["warnings"]
         scores.append(out["inclination_rmse_deg"])
     assert scores[0] == pytest.approx(scores[1], abs=1e-3)  # t written to the µs
-    assert scores[0] < 3.0, scores  # offline VQF against truth, in phase (was 41.1°)
+    assert scores[0] < 3.0, scores  # the smoother against truth, in phase (2.40°)
     # a reference on neither clock: refused, naming both
     off = tmp_path / "ref_off.csv"
     write_reference_csv(off, data.t[k:] + 1000.0, data.truth_q[k:])
