@@ -30,6 +30,9 @@ def test_duration_is_refused_for_the_pose_scenarios(tmp_path, scenario):
     (("flight", "--samples-per-pose", "100"), "--samples-per-pose does not apply to flight"),
     (("static", "--vibration-g", "1"), "--vibration-g does not apply to static"),
     (("warm-up", "--motor-hz", "100"), "--motor-hz does not apply to warm-up"),
+    (("static", "--temp-to", "40"), "--temp-to does not apply to static (only to warm-up)"),
+    (("flight", "--run", "1", "--scale-tempco", "50"),
+     "--scale-tempco and --run do not apply to flight"),
 ])
 def test_options_a_scenario_does_not_take_are_refused(tmp_path, args, needle):
     out = tmp_path / "x.mcap"

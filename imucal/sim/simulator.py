@@ -238,6 +238,15 @@ class SimSettings:
             if value is not None and sc not in MULTIROTOR_SCENARIOS:
                 raise ImucalError(f"{name} does not apply to {sc} (only to drone and "
                                   "preflight); leave it out")
+        if sc != "warm-up" and self.warmup != DEFAULT_WARMUP:
+            # by value: a warm-up option given its default changes nothing and passes
+            options = {"start_c": "--temp-from", "end_c": "--temp-to", "run": "--run",
+                       "scale_tempco_ppm_per_c": "--scale-tempco"}
+            given = [options.get(f.name, f"the warm-up's {f.name}") for f in fields(WarmupSettings)
+                     if getattr(self.warmup, f.name) != getattr(DEFAULT_WARMUP, f.name)]
+            one = len(given) == 1
+            raise ImucalError(f"{' and '.join(given)} {'does' if one else 'do'} not apply to "
+                              f"{sc} (only to warm-up); leave {'it' if one else 'them'} out")
 
     def _check_size(self) -> None:
         """Bounds that keep a typo from filling the disk (issue 18): say what the bound is."""
