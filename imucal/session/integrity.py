@@ -83,6 +83,29 @@ by another valid one is damage no single flipped bit explains (both are caught b
 and with a CRC-32 only the content as written checks out)."""
 
 
+class _Candidates:
+    """The contents of a damaged metadata record that check out against their own checksum,
+    each with what was changed to get it (the first way found)."""
+
+    def __init__(self) -> None:
+        self.found: dict[tuple[str, tuple[tuple[str, str], ...]], str] = {}
+
+    def consider(self, cand: bytes, what: str) -> None:
+        parsed = _parse(cand)
+        if parsed is None or METADATA_CRC_KEY not in parsed[1]:
+            return
+        plain, ok = unseal(*parsed, raw=cand)
+        if ok:
+            self.found.setdefault((parsed[0], tuple(plain.items())), what)
+
+    def the_one(self) -> tuple[str, dict[str, str], str] | None:
+        """(name, values, what was changed) when exactly one content checks out, else None."""
+        if len(self.found) != 1:
+            return None
+        ((name, items), what), = self.found.items()
+        return name, dict(items), what
+
+
 def restore(body: bytes) -> tuple[str, dict[str, str], str] | None:
     """The one content of a damaged metadata record (its body ``body``) that checks out against
     its own checksum: (name, values without the checksum, what was changed), or None when none
@@ -96,15 +119,8 @@ def restore(body: bytes) -> tuple[str, dict[str, str], str] | None:
     differences of every bit position (:func:`_bit_deltas`); only the few positions where the
     record's structure lies (its length fields, the checksum's own entry) are tried one by one,
     as :func:`restore_reference` tries every bit (the tests keep the two equal)."""
-    found: dict[tuple[str, tuple[tuple[str, str], ...]], str] = {}
-
-    def consider(cand: bytes, what: str) -> None:
-        parsed = _parse(cand)
-        if parsed is None or METADATA_CRC_KEY not in parsed[1]:
-            return
-        plain, ok = unseal(*parsed, raw=cand)
-        if ok:
-            found.setdefault((parsed[0], tuple(plain.items())), what)
+    found = _Candidates()
+    consider = found.consider
 
     def flip(i: int, bit: int) -> bytes:
         work = bytearray(body)
@@ -145,24 +161,14 @@ def restore(body: bytes) -> tuple[str, dict[str, str], str] | None:
                     for bit in range(8):
                         if deltas[len(content) - 1 - i][bit] == want:
                             consider(flip(i, bit), f"a flipped bit at byte {i} of the record")
-    if len(found) != 1:
-        return None
-    ((name, items), what), = found.items()
-    return name, dict(items), what
+    return found.the_one()
 
 
 def restore_reference(body: bytes) -> tuple[str, dict[str, str], str] | None:
     """:func:`restore` the plain way: every single flipped bit of the body parsed and checked
     (thousands of parses for a 2 KB record: seconds), and the same substitutions."""
-    found: dict[tuple[str, tuple[tuple[str, str], ...]], str] = {}
-
-    def consider(cand: bytes, what: str) -> None:
-        parsed = _parse(cand)
-        if parsed is None or METADATA_CRC_KEY not in parsed[1]:
-            return
-        plain, ok = unseal(*parsed, raw=cand)
-        if ok:
-            found.setdefault((parsed[0], tuple(plain.items())), what)
+    found = _Candidates()
+    consider = found.consider
 
     _substitute(body, consider)
     work = bytearray(body)
@@ -171,10 +177,7 @@ def restore_reference(body: bytes) -> tuple[str, dict[str, str], str] | None:
             work[i] ^= 1 << bit
             consider(bytes(work), f"a flipped bit at byte {i} of the record")
             work[i] ^= 1 << bit
-    if len(found) != 1:
-        return None
-    ((name, items), what), = found.items()
-    return name, dict(items), what
+    return found.the_one()
 
 
 def _substitute(body: bytes, consider) -> None:
