@@ -102,3 +102,36 @@ def test_every_pre_flight_method_with_a_slow_turn_at_the_start_is_as_without(fli
         r = fuse(dd, fuse_settings(m))
         sel = dd.t > dd.t[0] + 10.0
         assert np.abs(r.bias[sel] - tr[sel]).max() < 0.005, m
+
+
+MAX_ERR_DPS = 0.05  # ≈ 3σ of the first rest's mean (the σ still_start gives: 0.010–0.023 deg/s)
+
+
+@pytest.mark.parametrize(("scenario", "seed", "dlpf", "rate_hz", "duration_s"), [
+    ("static", 0, 6, 100.0, 20.0), ("static", 1, 6, 1000.0, 20.0),
+    ("flight", 0, 6, 200.0, 30.0), ("flight", 1, 6, 200.0, 30.0),
+    ("flight", 3, 6, 200.0, 30.0), ("flight", 5, 6, 200.0, 30.0),
+    ("preflight", 5, 3, 200.0, 0.0)])
+def test_a_still_start_with_slow_noise_is_a_still_start(tmp_path, scenario, seed, dlpf, rate_hz,
+                                                        duration_s):
+    """DLPF_CFG 6 (5 Hz) and a drone idling on the ground make the noise slow: the first second's
+    thirds differ by more than successive 50 ms blocks' noise said, and still_start refused
+    these real still starts (4 of 6 static sessions, 4 of 6 flights at DLPF 6, preflight seed 5;
+    tester2-5 R2), while the notes said the first rest starts at 0. Now the blocks' noise is
+    measured 0.1 s apart (second differences) and a first strict rest from 0 is a still start;
+    its bias is the simulator's within the rest's own noise."""
+    from imucal.algo.attitude.offline_bias import still_start
+
+    kw = {} if scenario == "preflight" else {"duration_s": duration_s, "rate_hz": rate_hz}
+    p = tmp_path / "s.mcap"
+    simulate(SimSettings(scenario=scenario, seed=seed, dlpf_cfg=dlpf, **kw)).write(p)
+    d, truth = calibrated_with_truth(p)
+    start = still_start(d.gyro, d.accel, d.rate_hz, 1.0)
+    assert start is not None
+    rest = first_rest(d.gyro, d.accel, d.t, d.rate_hz, strict=True)
+    assert rest is not None and rest[0] == 0
+    b, sigma = start
+    err = np.degrees(np.abs(b - truth[:rest[1]].mean(axis=0)))
+    assert err.max() < MAX_ERR_DPS, err
+    r = fuse(d, fuse_settings("quaternion"))
+    assert not any("started in motion" in n for n in r.notes), r.notes

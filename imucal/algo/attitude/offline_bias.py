@@ -268,7 +268,18 @@ BIAS_SLOPE_DPS_PER_S = 0.002
 """How fast a still gyro's bias may move, deg/s per second: a warming MPU-6050 moves by up to
 ≈ 0.16 deg/s/°C (the datasheet's bound the quaternion filter's prior takes, README) at up to
 ≈ 0.005 °C/s (self-heating after power-up, 1.5 °C over a 300 s time constant), 0.0008 deg/s
-per s; the random walk far less. A long still recording of a warming sensor is one rest."""
+per s; the random walk far less. A sensor warming faster is not one rest: imucal's own
+``simulate warm-up`` heats at 0.04 °C/s in its first minute (0.16 °C/s over 600 s), its bias
+moving 0.006–0.019 deg/s per s, and its first rest is the first 3–10 s, not the 60 s
+:func:`rest_mask` passes. Kept so on purpose: that short rest is the nearer to the bias at the
+start (the simulator's over the first second: 0.05–0.28 deg/s off on the worst axis against
+0.34 for the 60 s mean on the default warm-up, 0.21 against 0.72 at 600 s; tester2-5 R3), and
+an allowance of 0.02 deg/s per s would let 1.2 deg/s of rate change across a minute pass."""
+
+
+CORRELATION_S = 0.1
+"""How long a still gyro's noise stays correlated, s: the DLPF's impulse response (DLPF_CFG 6,
+5 Hz, ≈ 0.05–0.1 s) and vibration aliased to a few Hz; as :func:`alignment_sigma` allows."""
 
 
 def holds_one_rate(gyro: np.ndarray, m: int, rate_hz: float | None = None,
@@ -277,26 +288,39 @@ def holds_one_rate(gyro: np.ndarray, m: int, rate_hz: float | None = None,
     shortest rest; ``rate_hz`` None: ``m`` a second) holds one value: the means of its three
     thirds agree within max(``floor_dps`` + :data:`BIAS_SLOPE_DPS_PER_S` × its length, 5
     standard errors of their difference) on every axis. The noise is that of the means of
-    blocks of m/20 samples, measured by their successive differences (their median square,
-    which neither a trend through the stretch nor a turn's last steps inflate), so a drone's
-    vibration on the ground widens the tolerance and a slow turn's ramp does not.
+    blocks of m/20 samples, measured by their second differences :data:`CORRELATION_S` apart
+    (their median square, which neither a linear trend through the stretch nor a turn's last
+    steps inflate), a third's mean counted as one independent block per that lag, so a
+    drone's vibration on the ground and a 5 Hz DLPF's slow noise widen the tolerance and a slow
+    turn's ramp does not (successive differences of 50 ms blocks were correlated noise's
+    half. 1 s still windows inside real rests refused, before → now: simulated static sessions
+    at DLPF 3–6 18 → 1 of 928, grounded drones idling 6 → 0 of 494, flights at DLPF 6 7 → 4 of
+    47, simulated drones/flights/hand-held at DLPF 3 3 → 1 of 713; tester2-5 R2).
     :func:`rest_mask`'s per-sample test and :func:`steady_part`'s ±2 deg/s about the mean pass
     a yaw rate ramping by 2.7 deg/s per second over the second (8 deg/s falling to 0 over
-    3 s: its mean, 4.3 deg/s off, was taken for the bias). Measured: none of 2,164 still
-    windows of 1, 2 and 5 s refused (the sample static session, a PX4 log on the ground,
-    BROAD's rests, simulated drones at 3 g before and after arming); a turn's tail of that
-    ramp is let into a 1 s rest for at most 0.1 s (0.013 deg/s of mean)."""
+    3 s: its mean, 4.3 deg/s off, was taken for the bias). Measured (with successive
+    differences, DLPF 3): none of 2,164 still windows of 1, 2 and 5 s refused (the sample
+    static session, a PX4 log on the ground, BROAD's rests, simulated drones at 3 g before and
+    after arming); a turn's tail of that ramp is let into a 1 s rest for at most 0.1 s
+    (0.013 deg/s of mean). A 1 s window of slow noise is a short sample of it, so
+    :func:`still_start` also takes a first rest that starts at 0."""
     block = max(1, m // 20)
     k = len(gyro) // block
     if k < 6:
         return True
     bm = gyro[:k * block].reshape(k, block, -1).mean(axis=1)
-    # the blocks' noise from their successive differences' median square (a χ²₁ median is
-    # 0.455 of its mean): neither a trend nor the few steep steps of a turn's tail inflate it
-    sigma2 = np.median(np.square(np.diff(bm, axis=0)), axis=0) / (2.0 * 0.4549)
+    # blocks within CORRELATION_S of each other are not independent (a 5 Hz DLPF, vibration
+    # aliased low): their noise from second differences at a lag of `lag` blocks, whose median
+    # square (a χ²₁ median is 0.455 of its mean; 6σ² for independent blocks) a linear trend
+    # does not reach and the few steep steps of a turn's tail do not inflate; and a third's
+    # mean counted as shortest / lag independent blocks
+    lag = min(max(1, math.ceil(CORRELATION_S * (rate_hz if rate_hz else float(m)) / block)),
+              (k - 1) // 2)
+    d2 = bm[2 * lag:] - 2.0 * bm[lag:k - lag] + bm[:k - 2 * lag]
+    sigma2 = np.median(np.square(d2), axis=0) / (6.0 * 0.4549)
     edges = [0, k // 3, 2 * k // 3, k]
     thirds = np.array([bm[edges[i]:edges[i + 1]].mean(axis=0) for i in range(3)])
-    shortest = min(edges[i + 1] - edges[i] for i in range(3))
+    shortest = min(edges[i + 1] - edges[i] for i in range(3)) / lag
     seconds = len(gyro) / (rate_hz if rate_hz else float(m))
     tol = np.maximum(math.radians(floor_dps + BIAS_SLOPE_DPS_PER_S * seconds),
                      5.0 * np.sqrt(2.0 * sigma2 / shortest))
@@ -393,7 +417,9 @@ def still_start(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
                 seconds: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
     """Initial alignment, as a real-time INS does it: when the first ``seconds`` are still (a
     rest as :func:`first_rest` ``strict`` has it: :func:`rest_mask` and :func:`steady_part`),
-    their mean gyro reading and its 1σ (rad/s) as the starting bias; else None."""
+    their mean gyro reading and its 1σ (rad/s) as the starting bias; when they alone do not
+    pass but the first strict rest starts at 0 and covers them, that rest's mean and 1σ; else
+    None."""
     n = max(2, int(round(seconds * rate_hz)))
     if len(gyro) <= n:
         return None
@@ -403,4 +429,13 @@ def still_start(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
     if rest_mask(gyro[:n], accel[:n], rate_hz, window_s=min(seconds, 1.0)).all() and \
             steady_part(gyro, accel, 0, n, n, rate_hz=rate_hz) == (0, n):
         return gyro[:n].mean(axis=0), alignment_sigma(gyro[:n], rate_hz)
+    # the first second alone is a short sample of slow noise (DLPF 6, a drone idling: its
+    # thirds may differ by more than its own noise says); a first rest that starts at 0 and
+    # covers the second is a still start too (the notes' "first rest (t = 0 …)"), its whole
+    # mean the bias
+    t = np.arange(len(gyro)) / rate_hz
+    found = first_rest(gyro, accel, t, rate_hz, min_s=seconds, strict=True)
+    if found is not None and found[0] == 0 and found[1] >= n:
+        g = gyro[:found[1]]
+        return g.mean(axis=0), alignment_sigma(g, rate_hz)
     return None
