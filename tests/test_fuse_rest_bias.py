@@ -6,6 +6,7 @@ against the simulator's truth, side by side with VQF run on the same samples."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -42,12 +43,12 @@ def _score(d, method: str):
 def test_flight_without_its_still_start(flight):
     """The shipped flight less its first 2048 samples (10.2 s: the still start and the first
     manoeuvre): was 68.4° (quaternion) and 42.1° (smoother), their bias ≈ 0 against the
-    true −5.2, 18.8, 17.2 deg/s; VQF, which gets the pre-flight bias, 3.9° / 2.2°."""
+    true −5.2, 18.8, 17.2 deg/s; VQF then took a slow turn for the pre-flight bias, 3.9° /
+    2.2°, and since the strict rest (e1d796c) finds none: 45.6° / 16.9°, warned."""
     late = _cut(flight, 2048)
     true_bias = np.degrees(flight.truth_params["gyro_bias"])
-    # now 3.18° (quaternion) against 3.94° and 2.41° (smoother) against 2.23° (with the true
-    # bias removed instead of the rest's the smoother is 2.33°: the rest of its gap is not
-    # the start)
+    # now 3.18° (quaternion) and 2.40° (smoother) (with the true bias removed instead of the
+    # steadiest stretch's the smoother is 2.33°: the rest of its gap is not the start)
     for method, peer, ratio in (("quaternion", "vqf", 1.0), ("smoother", "vqf-offline", 1.15)):
         r, rmse = _score(late, method)
         _, peer_rmse = _score(late, peer)
@@ -135,3 +136,54 @@ def test_start_in_motion_against_truth(flight):
     b = np.asarray(flight.truth_params["gyro_bias"])
     assert off_deg(start_accel(late.accel, late.t)) > 8.0
     assert off_deg(start_in_motion(late.gyro - b, late.accel, late.t, 3.0)) < 2.0
+
+
+PREFLIGHT_METHODS = ("gyro", "complementary", "compensation", "vqf", "vqf-offline")
+
+
+def test_no_preflight_bias_is_warned_naming_the_fixes(flight):
+    """tester2-5 R1: the shipped (uncalibrated, ≈ 19 deg/s of bias) flight less its first 2048
+    samples starts in flight, so the methods that take a pre-flight bias find no rest and
+    remove none: gyro 77°, online VQF 45.6°, offline VQF 16.9° of inclination RMSE, which
+    gyro gave with only a note. Each now warns once, naming --calibration and the methods that
+    estimate the bias in flight; those two (and every method on a still start, and after
+    --calibration) do not."""
+    from imucal.io.calibration_file import CALIBRATION_APPLIED
+
+    late = _cut(flight, 2048)
+    for method in PREFLIGHT_METHODS:
+        r, rmse = _score(late, method)
+        said = [w for w in r.warnings if "no pre-flight gyro bias was removed" in w]
+        assert len(said) == 1, (method, r.warnings)
+        assert said[0].startswith(f"{method}: the recording does not start still")
+        assert "--calibration cal.json" in said[0] and "imucal calibrate" in said[0]
+        assert "--method quaternion or smoother" in said[0]
+        assert "\n" not in said[0]
+        if method != "complementary":  # what it costs (complementary 5.7°: its gain)
+            assert rmse > 10.0, (method, rmse)
+        whole = fuse(flight, fuse_settings(method))
+        assert not any("pre-flight" in w for w in whole.warnings), (method, whole.warnings)
+        calibrated = dataclasses.replace(late, notes=[*late.notes, CALIBRATION_APPLIED])
+        rc = fuse(calibrated, fuse_settings(method))
+        assert not any("no pre-flight gyro bias" in w for w in rc.warnings), rc.warnings
+    for method in ("quaternion", "smoother"):
+        r, rmse = _score(late, method)
+        assert not any("pre-flight" in w for w in r.warnings), (method, r.warnings)
+        assert rmse < 3.5, (method, rmse)
+
+
+def test_no_preflight_bias_warning_on_stderr_and_in_json(flight, tmp_path):
+    from conftest import run_here
+
+    from imucal.io.imu_csv import write_imu_csv
+
+    late = _cut(flight, 2048)
+    p = tmp_path / "late.csv"
+    write_imu_csv(p, late)
+    r = run_here("fuse", str(p), "--method", "gyro", "--json")
+    out = json.loads(r.stdout)
+    said = [w for w in out["warnings"] if "no pre-flight gyro bias was removed" in w]
+    assert len(said) == 1, out["warnings"]
+    assert said[0] in r.stderr, r.stderr
+    r = run_here("fuse", str(p), "--method", "smoother", "--json")
+    assert not any("pre-flight" in w for w in json.loads(r.stdout)["warnings"])

@@ -132,20 +132,43 @@ def calibrated_bias_warning(data: ImuData, bias: np.ndarray) -> str | None:
 
 
 def _bias0(data: ImuData, initial: bool, notes: list[str],
-           warnings: list[str] | None = None) -> np.ndarray:
+           warnings: list[str] | None = None, method: str = "") -> np.ndarray:
     """The pre-flight gyro bias to remove (:func:`initial_bias`; zeros when ``initial`` is
     False or there is no rest: :func:`_removed` tells the two apart)."""
-    return _removed(data, initial, notes, warnings)[0]
+    return _removed(data, initial, notes, warnings, method)[0]
+
+
+def no_preflight_bias_warning(method: str, data: ImuData) -> str | None:
+    """The warning when ``method`` (gyro, complementary, compensation, vqf, vqf-offline: the
+    methods that take the pre-flight bias of :func:`initial_bias` and, but for VQF's ±2 deg/s,
+    learn none of their own) removed none because the recording does not start still, on a
+    board without --calibration: its whole bias, up to ±20 deg/s, is taken for rotation
+    (the shipped flight without its first 2048 samples: gyro 77°, offline VQF 16.9° of
+    inclination RMSE, README); None after --calibration (the fix already given)."""
+    from imucal.io.calibration_file import CALIBRATION_APPLIED
+
+    if CALIBRATION_APPLIED in data.notes:
+        return None
+    return (f"{method}: the recording does not start still (no rest of ≥ 1 s holding one rate "
+            f"in its first 60 s), so no pre-flight gyro bias was removed and an uncalibrated "
+            f"MPU-6050's (up to ±{UNCALIBRATED_BIAS_DPS:g} deg/s) turns the attitude; give "
+            "--calibration cal.json (from imucal calibrate), or use --method quaternion or "
+            "smoother, which estimate the bias in flight")
 
 
 def _removed(data: ImuData, initial: bool, notes: list[str],
-             warnings: list[str] | None = None) -> tuple[np.ndarray, bool]:
-    """:func:`_bias0` and whether a pre-flight bias was found (and so removed)."""
+             warnings: list[str] | None = None, method: str = ""
+             ) -> tuple[np.ndarray, bool]:
+    """:func:`_bias0` and whether a pre-flight bias was found (and so removed); none found,
+    :func:`no_preflight_bias_warning` of ``method`` added to ``warnings``."""
     if not initial:
         return np.zeros(3), False
     b = initial_bias(data.gyro, data.accel, data.t, data.rate_hz)
     if b is None:
         notes.append("the recording does not start still: no pre-flight gyro bias removed")
+        w = no_preflight_bias_warning(method, data) if method else None
+        if w and warnings is not None:
+            warnings.append(w)
         return np.zeros(3), False
     notes.append(f"pre-flight gyro bias removed: {np.round(np.degrees(b), 4).tolist()} deg/s")
     w = calibrated_bias_warning(data, b)
@@ -192,14 +215,14 @@ def _simple(data: ImuData, s: AccelFuse | GyroFuse | ComplementaryFuse,
     if isinstance(s, AccelFuse):
         return FuseResult("accel", tilt_quaternion(a), None, notes)
     if isinstance(s, GyroFuse):
-        b, removed = _removed(data, s.initial_bias, notes, warnings)
+        b, removed = _removed(data, s.initial_bias, notes, warnings, "gyro")
         q0 = initial_attitude(a, fs)
         # g − b a block at a time, the constant bias a read-only view (issue 19 item 5)
         q = euler_kinematics(g, t, q0, bias=b) if s.kinematics == "euler" else \
             strapdown(g, t, q0, bias=b)
         return FuseResult("gyro", q, _subtracted(b, removed, len(t)), notes,
                           warnings=warnings)
-    b, removed = _removed(data, s.initial_bias, notes, warnings)
+    b, removed = _removed(data, s.initial_bias, notes, warnings, "complementary")
     k = s.gain_at(fs)
     if s.time_constant_s is not None:
         notes.append(f"T = {s.time_constant_s:g} s is K = {k:.6g} at {fs:g} Hz")
@@ -327,7 +350,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             return _simple(data, s, notes)
     warnings: list[str] = []
     if isinstance(s, CompensationFuse):
-        b, removed = _removed(data, s.initial_bias, notes, warnings)
+        b, removed = _removed(data, s.initial_bias, notes, warnings, "compensation")
         if s.form == "vector":  # gyro − b a block at a time (memory, issue 19 item 5)
             q = compensation(g, a, t, fs, s.order, s.time_constant_s, bias=b)
         else:
@@ -367,7 +390,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                                           bias_rows=bias_rows),
                                data, b_rest, b_first is not None or rested, rest_sigma)
     if isinstance(s, VqfFuse):
-        b = _bias0(data, s.initial_bias, notes, warnings)
+        b = _bias0(data, s.initial_bias, notes, warnings, s.method)
         q, bq, rest, sig = vqf_run(g, a, t, offline=s.offline, bias=b,  # (no N×3 g − b)
                                    sigma_rows=bias_rows)
         at_limit = _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
