@@ -135,3 +135,4 @@ def test_a_still_start_with_slow_noise_is_a_still_start(tmp_path, scenario, seed
     assert err.max() < MAX_ERR_DPS, err
     r = fuse(d, fuse_settings("quaternion"))
     assert not any("started in motion" in n for n in r.notes), r.notes
+    assert any(n.startswith("initial alignment over the first ") for n in r.notes), r.notes

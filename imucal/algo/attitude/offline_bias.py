@@ -415,11 +415,21 @@ def alignment_sigma(gyro: np.ndarray, rate_hz: float) -> np.ndarray:
 
 def still_start(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
                 seconds: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
-    """Initial alignment, as a real-time INS does it: when the first ``seconds`` are still (a
-    rest as :func:`first_rest` ``strict`` has it: :func:`rest_mask` and :func:`steady_part`),
-    their mean gyro reading and its 1σ (rad/s) as the starting bias; when they alone do not
-    pass but the first strict rest starts at 0 and covers them, that rest's mean and 1σ; else
-    None."""
+    """Initial alignment, as a real-time INS does it: when the recording starts still
+    (:func:`still_start_rows`), the mean gyro reading of those rows and its 1σ (rad/s) as the
+    starting bias; else None."""
+    rows = still_start_rows(gyro, accel, rate_hz, seconds)
+    if rows is None:
+        return None
+    return gyro[:rows].mean(axis=0), alignment_sigma(gyro[:rows], rate_hz)
+
+
+def still_start_rows(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
+                     seconds: float = 1.0) -> int | None:
+    """How many first rows :func:`still_start` averages: the first ``seconds`` when they are
+    still (a rest as :func:`first_rest` ``strict`` has it: :func:`rest_mask` and
+    :func:`steady_part`); when they alone do not pass but the first strict rest starts at 0
+    and covers them, that rest's; else None."""
     n = max(2, int(round(seconds * rate_hz)))
     if len(gyro) <= n:
         return None
@@ -428,14 +438,12 @@ def still_start(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
     # the quaternion filter's bias 117 mrad/s off, its yaw 363° off in 60 s)
     if rest_mask(gyro[:n], accel[:n], rate_hz, window_s=min(seconds, 1.0)).all() and \
             steady_part(gyro, accel, 0, n, n, rate_hz=rate_hz) == (0, n):
-        return gyro[:n].mean(axis=0), alignment_sigma(gyro[:n], rate_hz)
+        return n
     # the first second alone is a short sample of slow noise (DLPF 6, a drone idling: its
-    # thirds may differ by more than its own noise says); a first rest that starts at 0 and
-    # covers the second is a still start too (the notes' "first rest (t = 0 …)"), its whole
-    # mean the bias
+    # thirds may differ by more than its own noise says; tester2-5 R2); a first rest that
+    # starts at 0 and covers the second is a still start too, its whole mean the bias
     t = np.arange(len(gyro)) / rate_hz
     found = first_rest(gyro, accel, t, rate_hz, min_s=seconds, strict=True)
     if found is not None and found[0] == 0 and found[1] >= n:
-        g = gyro[:found[1]]
-        return g.mean(axis=0), alignment_sigma(g, rate_hz)
+        return int(found[1])
     return None

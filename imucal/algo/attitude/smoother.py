@@ -49,7 +49,7 @@ from imucal.algo.attitude.drift_smoother import (
     drift_trajectory,
 )
 from imucal.algo.attitude.gyro_integration import strapdown, strapdown_blocks
-from imucal.algo.attitude.offline_bias import still_start
+from imucal.algo.attitude.offline_bias import search_rows, still_start
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
     filter_blocks,
@@ -164,8 +164,10 @@ BiasSource = BiasTrajectory | _BiasArrays
 def _still_start_reversed(gyro: np.ndarray, accel: np.ndarray, rate_hz: float
                           ) -> tuple[np.ndarray, np.ndarray] | None:
     """:func:`still_start` of :func:`_reverse`'s gyro and the reversed accelerometer, from the
-    rows it looks at only."""
-    m = min(len(gyro), max(2, int(round(rate_hz))) + 1)  # (still_start's n, and one more)
+    rows it looks at only: its first second, and the first rest's search (:func:`search_rows`
+    of 60 s) when that second alone does not pass."""
+    m = min(len(gyro), max(max(2, int(round(rate_hz))) + 1,  # (still_start's n, and one more)
+                           search_rows(len(gyro), rate_hz) + 1))
     if m < len(gyro):
         return still_start(_reversed_rows(gyro)(0, m), accel[::-1], rate_hz)
     return still_start(_reverse(gyro, np.zeros(len(gyro)))[0], accel[::-1], rate_hz)
