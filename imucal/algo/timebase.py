@@ -71,3 +71,87 @@ def step_cap(rate_hz: float) -> float:
     :data:`GAP_EXTRAPOLATION_S`): never shorter than two nominal sample periods, so every
     ordinary step, jitter included, is integrated whole."""
     return max(GAP_EXTRAPOLATION_S, 2.0 / rate_hz) if rate_hz > 0 else np.inf
+
+
+RATE_BLOCK_STEPS = 200
+"""Steps per block in which :func:`rate_changes` takes the median sample interval."""
+RATE_CHANGE_FRACTION = 0.25
+"""A block's median interval this far (relative) from the whole recording's is off the rate:
+beyond a jittering clock's two steps (PX4's 4.0 and 4.8 ms are 20 % apart)."""
+RATE_CHANGE_HELD = 0.75
+"""The share of a block's intervals within :data:`RATE_CHANGE_FRACTION` of its median when
+the block holds one rate (a clock's jitter included); random dropped samples, however many,
+spread the intervals over 1, 2, 3 … periods and never hold this much at one longer interval."""
+RATE_CHANGE_MIN_BLOCKS = 2
+"""Consecutive blocks off the rate that make a sustained change (an isolated run of dropped
+samples moves one block's median at most)."""
+
+
+@dataclass(frozen=True)
+class RateChange:
+    """A stretch sampled at another interval than the recording's median: the steps
+    [start, stop) of ``np.diff(t)``, i.e. from sample ``start`` to sample ``stop`` (t[start]
+    is where the change begins, t[stop] where it ends), with the recording's median interval
+    and the stretch's."""
+
+    start: int
+    stop: int
+    period_s: float
+    """The recording's median sample interval, s."""
+    stretch_period_s: float
+    """The stretch's median sample interval, s."""
+
+
+def rate_changes(t: np.ndarray) -> list[RateChange]:
+    """Stretches of ``t`` (strictly increasing, s) where the median sample interval of
+    :data:`RATE_BLOCK_STEPS`-step blocks differs from the whole recording's by more than
+    :data:`RATE_CHANGE_FRACTION`, for at least :data:`RATE_CHANGE_MIN_BLOCKS` blocks in a row:
+    a sample rate that changes mid-way (200 Hz, then 100 Hz), which a gap count would read as
+    a dropped sample at every step of the slower part. A block counts only when
+    :data:`RATE_CHANGE_HELD` of its intervals are near its median: dropped samples, at random
+    or in bursts, give none (a regular pattern, every other sample lost for seconds, is a
+    rate change to the reader and counts). The edges are placed to the step: the split that
+    best separates intervals near one median from those near the other."""
+    d = np.diff(np.asarray(t, dtype=np.float64))
+    b = RATE_BLOCK_STEPS
+    nb = d.size // b
+    if nb < RATE_CHANGE_MIN_BLOCKS:
+        return []
+    period = float(np.median(d))
+    if not period > 0:
+        return []
+    blocks = d[:nb * b].reshape(nb, b)
+    off = _off_rate(blocks, np.median(blocks, axis=1), period)
+    if d.size > nb * b and d.size - nb * b >= b // 2:  # the tail's partial block counts too
+        tail = d[nb * b:][None, :]
+        off = np.append(off, _off_rate(tail, np.median(tail, axis=1), period))
+    edges = np.diff(np.concatenate([[0], off.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    out = []
+    for a, z in zip(starts, stops, strict=True):
+        if z - a < RATE_CHANGE_MIN_BLOCKS:
+            continue
+        lo, hi = a * b, min(z * b, d.size)
+        other = float(np.median(d[lo:hi]))
+        start = lo if a == 0 else _edge(d, max(0, lo - b), min(d.size, lo + b), period, other)
+        stop = hi if hi >= d.size else _edge(d, max(0, hi - b), min(d.size, hi + b), other,
+                                             period)
+        out.append(RateChange(int(start), int(stop), period, other))
+    return out
+
+
+def _off_rate(blocks: np.ndarray, med: np.ndarray, period: float) -> np.ndarray:
+    """Per block (row): its median interval is off ``period`` and most of its intervals are
+    near that median (one other rate, not dropped samples)."""
+    f = RATE_CHANGE_FRACTION
+    held = (np.abs(blocks / med[:, None] - 1.0) <= f).mean(axis=1) >= RATE_CHANGE_HELD
+    return (np.abs(med / period - 1.0) > f) & held
+
+
+def _edge(d: np.ndarray, lo: int, hi: int, before: float, after: float) -> int:
+    """The step k in [lo, hi] that best splits d[lo:hi] into intervals nearer ``before``
+    (lo … k−1) and nearer ``after`` (k … hi−1), on a log scale."""
+    x = np.log(d[lo:hi])
+    near_after = np.abs(x - np.log(after)) < np.abs(x - np.log(before))
+    score = np.concatenate([[0], np.cumsum(np.where(near_after, -1, 1))])  # before-like − after-like
+    return lo + int(np.argmax(score))

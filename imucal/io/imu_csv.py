@@ -328,6 +328,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     df, cols, cut = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU")
     t = _numeric(df, cols, "t", path)
     check_time(t, path)
+    check_rate_changes(t, path)
     fa, fg = units.accel_factor(), units.gyro_factor()
     accel = np.stack([_numeric(df, cols, c + suffix, path) for c in ("ax", "ay", "az")],
                      axis=-1) * fa
@@ -360,6 +361,32 @@ def _frd_header(path: Path) -> bool:
     names = set() if header is None else {f.strip().lower().lstrip("\ufeff")
                                           for f in header[1]}
     return set(FRD_REQUIRED) <= names and not set(REQUIRED[1:]) & names
+
+
+def check_rate_changes(t: np.ndarray, path: Path) -> None:
+    """Refuse a CSV whose sample rate changes mid-way (:func:`imucal.algo.timebase.rate_changes`):
+    read with one rate, its slower part counts as a dropped sample at every step and the
+    fixed-rate filters integrate it at the faster part's period (half its angle at 200 → 100
+    Hz). The error names the times of the changes, in the file's own t."""
+    from imucal.algo.timebase import rate_changes
+
+    changes = rate_changes(t)
+    if not changes:
+        return
+    n = t.size - 1
+    cuts = sorted({c.start for c in changes if c.start > 0} | {c.stop for c in changes
+                                                               if c.stop < n})
+    parts = []
+    edges = [0, *cuts, n]
+    for a, z in zip(edges[:-1], edges[1:], strict=True):
+        period = float(np.median(np.diff(t[a:z + 1])))
+        parts.append(f"{1.0 / period:.4g} Hz")
+    at = ", ".join(f"{t[i]:.6g}" for i in cuts[:5]) + (" …" if len(cuts) > 5 else "")
+    raise ImucalError(
+        f"{path}: the sample rate changes mid-way ({' then '.join(parts[:6])}"
+        f"{' …' if len(parts) > 6 else ''}; at t = {at} s): imucal reads one rate per file, so "
+        "the rest would count as dropped samples and be integrated at the wrong period — split "
+        "the file at those times, or resample it to one rate")
 
 
 def check_rate(rate_hz: float, path: Path) -> None:

@@ -1,0 +1,81 @@
+"""A CSV whose sample rate changes mid-way is refused with the times of the change; dropped
+samples (random or in bursts) and a jittering clock still read as before (tester2-5 R4)."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from imucal.algo.timebase import rate_changes
+from imucal.errors import ImucalError
+from imucal.io.imu_csv import read_imu_csv
+
+
+def _csv(path, t):
+    rows = "\n".join(f"{x:.6f},0,0,9.8,0.01,0,0" for x in t)
+    path.write_text("t,ax,ay,az,gx,gy,gz\n" + rows + "\n")
+    return path
+
+
+def _two_rate(t0=3.0):
+    """200 Hz for 20 s, then 100 Hz for 20 s, from t0; the change at t0 + 20."""
+    fast = t0 + np.arange(4001) * 0.005
+    return np.r_[fast, fast[-1] + np.arange(1, 2001) * 0.01]
+
+
+def test_two_rate_csv_refused_naming_the_change(tmp_path):
+    p = _csv(tmp_path / "two.csv", _two_rate())
+    with pytest.raises(ImucalError) as e:
+        read_imu_csv(p)
+    msg = str(e.value)
+    assert "200 Hz then 100 Hz" in msg and "t = 23 s" in msg and "split the file" in msg
+    proc = run_cli("info", p, check=False)  # one line on stderr, exit 2, no traceback
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and "t = 23 s" in proc.stderr
+
+
+def test_the_change_is_placed_to_the_sample():
+    t = _two_rate(0.0)
+    (c,) = rate_changes(t)
+    assert (c.start, c.stop) == (4000, t.size - 1) and t[c.start] == pytest.approx(20.0)
+    assert c.period_s == pytest.approx(0.005) and c.stretch_period_s == pytest.approx(0.01)
+    # faster then slower then faster again: both edges, in the file's own t
+    t = np.r_[np.arange(3000) * 0.005, 15.0 + np.arange(1500) * 0.01,
+              30.0 + np.arange(3000) * 0.005]
+    (c,) = rate_changes(t)
+    assert (t[c.start], t[c.stop]) == (pytest.approx(15.0), pytest.approx(30.0))
+
+
+def test_a_change_that_is_no_multiple_is_refused_too(tmp_path):
+    """200 → 150 Hz: every step is under 1.5 periods, so no gap is counted at all and the rate
+    read was the mean of both (before: silently 175 Hz)."""
+    fast = np.arange(4001) * 0.005
+    t = np.r_[fast, fast[-1] + np.arange(1, 3001) / 150.0]
+    with pytest.raises(ImucalError, match=r"200 Hz then 150 Hz; at t = 20 s"):
+        read_imu_csv(_csv(tmp_path / "r.csv", t))
+
+
+@pytest.mark.parametrize("lost", [0.05, 0.3, 0.45])
+def test_random_dropped_samples_still_read_as_gaps(tmp_path, lost):
+    rng = np.random.default_rng(7)
+    t = np.arange(12000) * 0.005
+    keep = rng.random(t.size) >= lost
+    keep[0] = keep[-1] = True
+    d = read_imu_csv(_csv(tmp_path / "g.csv", t[keep]))
+    idx = np.flatnonzero(keep)  # truth: the samples missing before each kept one
+    missing = np.diff(idx) - 1
+    at = np.flatnonzero(missing) + 1
+    assert d.gaps.tolist() == np.stack([at, missing[at - 1]], axis=-1).tolist()
+    assert d.dropped == int((~keep).sum()) and math.isclose(d.rate_hz, 200.0, rel_tol=1e-6)
+
+
+def test_bursts_of_loss_and_a_jittering_clock_are_no_rate_change():
+    rng = np.random.default_rng(3)
+    t = np.arange(20000) * 0.005
+    keep = np.ones(t.size, bool)
+    keep[5000:5300:2] = False  # every other sample lost for 1.5 s (one block's worth)
+    keep[9000:9400] = False  # 2 s lost at once
+    assert rate_changes(t[keep]) == []
+    jitter = np.cumsum(np.where(rng.random(20000) < 0.5, 0.004, 0.0048))  # PX4's 4.0 / 4.8 ms
+    assert rate_changes(jitter) == []
