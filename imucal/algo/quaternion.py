@@ -207,7 +207,23 @@ def slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 def inclination_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     """Angle (rad) between estimated and true world vertical seen in the sensor frame
-    (docs/conventions.md §2): acos(ẑ_S · z_S) with z_S = R(q)ᵀ·(0, 0, 1)."""
+    (docs/conventions.md §2): acos(ẑ_S · z_S) with z_S = R(q)ᵀ·(0, 0, 1).
+
+    Long N×4 arrays are done :data:`BLOCK` rows at a time (every value is its own row's, so
+    the result is the whole arrays' to the bit), with a block's temporaries instead of ≈ 200 B
+    per sample (tester2-5 R5)."""
+    q_est = np.asarray(q_est)
+    q_true = np.asarray(q_true)
+    if q_est.ndim != 2 or q_true.shape != q_est.shape or len(q_est) <= BLOCK:
+        return _inclination_error(q_est, q_true)
+    out = np.empty(len(q_est), np.result_type(q_est.dtype, q_true.dtype, float))
+    for a in range(0, len(q_est), BLOCK):
+        b = min(a + BLOCK, len(q_est))
+        out[a:b] = _inclination_error(q_est[a:b], q_true[a:b])
+    return out
+
+
+def _inclination_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     up = np.array([0.0, 0.0, 1.0])
     a = rotate_inverse(q_est, up)
     b = rotate_inverse(q_true, up)

@@ -13,6 +13,7 @@ import numpy as np
 
 from imucal import mpu6050
 from imucal._numba import plain_below
+from imucal.algo import block_sum
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.compensation import compensation, compensation_euler
 from imucal.algo.attitude.complementary import (
@@ -710,13 +711,27 @@ def inclination_errors_deg(q: np.ndarray, q_true: np.ndarray) -> np.ndarray:
 
 
 def inclination_rmse_deg(q: np.ndarray, q_true: np.ndarray, mask: np.ndarray | None = None):
+    """RMS of the inclination error (degrees) over the rows where the truth is known (and
+    ``mask``), or None when there are none.
+
+    The errors are made :data:`quaternion.BLOCK` rows at a time and their squares summed as
+    numpy sums the whole (:func:`block_sum.pairwise_sum`), so the result is that of
+    ``sqrt(mean(e²))`` over the whole arrays to the bit, without their N×4 copies and N×3
+    temporaries (≈ 256 MB at 1.2 M samples; tester2-5 R5)."""
     ok = np.all(np.isfinite(q_true), axis=1)
     if mask is not None:
         ok &= mask
-    if not ok.any():
+    m = int(np.count_nonzero(ok))
+    if not m:
         return None
-    e = inclination_errors_deg(q[ok], q_true[ok])
-    return float(np.sqrt(np.mean(e * e)))
+    rows = None if m == len(ok) else np.flatnonzero(ok)
+
+    def squares(a: int, b: int) -> np.ndarray:
+        r = slice(a, b) if rows is None else rows[a:b]
+        e = inclination_errors_deg(q[r], q_true[r])
+        return e * e
+
+    return float(np.sqrt(block_sum.pairwise_sum(squares, m, quat.BLOCK) / m))
 
 
 def inflight_drift(q: np.ndarray, gyro: np.ndarray, t: np.ndarray, window_s: float = 5.0,
