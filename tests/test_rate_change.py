@@ -79,3 +79,27 @@ def test_bursts_of_loss_and_a_jittering_clock_are_no_rate_change():
     assert rate_changes(t[keep]) == []
     jitter = np.cumsum(np.where(rng.random(20000) < 0.5, 0.004, 0.0048))  # PX4's 4.0 / 4.8 ms
     assert rate_changes(jitter) == []
+
+
+def _log(t):
+    from imucal.logs.common import LogImu, Source
+
+    n = t.size
+    src = Source("IMU", 0, n, 0.0, True, True, False, float(t[-1] - t[0]), 0)
+    return LogImu(t, np.tile([0.0, 0.0, 9.8], (n, 1)), np.zeros((n, 3)), None, src, [src],
+                  "ardupilot dataflash", "sensor", "since boot")
+
+
+def test_a_flight_log_whose_rate_changes_is_warned_in_log_time():
+    """A flight log cannot be split by the user before reading it: it is read as before (one
+    rate, the rest gaps), with one warning naming the change on the log's clock."""
+    from imucal.logs.common import to_imu_data
+
+    t = _two_rate(100.0)
+    d = to_imu_data(_log(t), "x.bin")
+    (w,) = d.log_info["warnings"]
+    assert "200 Hz then 100 Hz; at log time 120 s" in w and "split the CSV" in w
+    assert d.dropped == 2000 and math.isclose(d.rate_hz, 200.0, rel_tol=1e-6)  # as before
+    steady = 100.0 + np.arange(8000) * 0.005  # one rate, 20 % of its samples lost at random
+    keep = np.random.default_rng(2).random(steady.size) >= 0.2
+    assert to_imu_data(_log(steady[keep]), "y.bin").log_info["warnings"] == []

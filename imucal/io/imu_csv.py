@@ -368,25 +368,32 @@ def check_rate_changes(t: np.ndarray, path: Path) -> None:
     read with one rate, its slower part counts as a dropped sample at every step and the
     fixed-rate filters integrate it at the faster part's period (half its angle at 200 → 100
     Hz). The error names the times of the changes, in the file's own t."""
+    said = rate_change_text(t, clock="t = ")
+    if said is None:
+        return
+    raise ImucalError(
+        f"{path}: the sample rate changes mid-way ({said}): imucal "
+        "reads one rate per file, so the rest would count as dropped samples and be integrated "
+        "at the wrong period — split the file at those times, or resample it to one rate")
+
+
+def rate_change_text(t: np.ndarray, offset_s: float = 0.0, clock: str = "") -> str | None:
+    """``"200 Hz then 100 Hz; at t = 23 s"`` (``clock`` ``"t = "``): the rates of ``t`` in
+    order and the times (``t`` + ``offset_s``) where they change, when
+    :func:`imucal.algo.timebase.rate_changes` finds a change; None otherwise."""
     from imucal.algo.timebase import rate_changes
 
     changes = rate_changes(t)
     if not changes:
-        return
+        return None
     n = t.size - 1
     cuts = sorted({c.start for c in changes if c.start > 0} | {c.stop for c in changes
                                                                if c.stop < n})
-    parts = []
     edges = [0, *cuts, n]
-    for a, z in zip(edges[:-1], edges[1:], strict=True):
-        period = float(np.median(np.diff(t[a:z + 1])))
-        parts.append(f"{1.0 / period:.4g} Hz")
-    at = ", ".join(f"{t[i]:.6g}" for i in cuts[:5]) + (" …" if len(cuts) > 5 else "")
-    raise ImucalError(
-        f"{path}: the sample rate changes mid-way ({' then '.join(parts[:6])}"
-        f"{' …' if len(parts) > 6 else ''}; at t = {at} s): imucal reads one rate per file, so "
-        "the rest would count as dropped samples and be integrated at the wrong period — split "
-        "the file at those times, or resample it to one rate")
+    parts = [f"{1.0 / float(np.median(np.diff(t[a:z + 1]))):.4g} Hz"
+             for a, z in zip(edges[:-1], edges[1:], strict=True)]
+    at = ", ".join(f"{t[i] + offset_s:.6g}" for i in cuts[:5]) + (" …" if len(cuts) > 5 else "")
+    return f"{' then '.join(parts[:6])}{' …' if len(parts) > 6 else ''}; at {clock}{at} s"
 
 
 def check_rate(rate_hz: float, path: Path) -> None:

@@ -530,6 +530,15 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
         rate_s, dur_s, gaps_s = describe_stream(t)
         log.source.samples, log.source.rate_hz = int(t.size), rate_s
         log.source.duration_s, log.source.gaps = dur_s, gaps_s
+    from imucal.io.imu_csv import rate_change_text
+
+    changed = rate_change_text(t, log.t_base_ns * 1e-9, clock="log time ")
+    if changed:  # read at one rate, the rest would be gaps (docs/conventions.md §3.1)
+        log.warnings.append(
+            f"{log.source.label}: the sample rate changes mid-way ({changed}): read at one "
+            "rate, the rest counts as dropped samples and the filters integrate it at the wrong "
+            "period — imucal export it and split the CSV at those times, or resample it to one "
+            "rate")
     rate, gaps = rate_and_gaps(t)
     ref = None
     if log.attitude_q is not None:
