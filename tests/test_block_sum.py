@@ -87,3 +87,22 @@ def test_rmse_is_the_known_tilt_error() -> None:
     est = quat.multiply(truth, quat.from_euler(theta, np.zeros(n), np.zeros(n)))
     expect = float(np.sqrt(np.mean(np.degrees(theta) ** 2)))
     assert inclination_rmse_deg(est, truth) == pytest.approx(expect, rel=1e-12)
+
+
+def test_report_reference_rows_equal_the_whole_arrays() -> None:
+    """The report's attitude plot against a reference (report/builder.py), a block at a time,
+    equals the whole-array computation it replaced, to the bit, with unknown rows."""
+    from imucal.report.builder import reference_rows
+
+    n = 2 * quat.BLOCK + 999
+    est, truth = _attitudes(n, 8)
+    truth = quat.multiply(truth[:1], quat.from_euler(  # a yaw turning many times over
+        np.zeros(n), np.zeros(n), np.linspace(0, 40 * np.pi, n)))
+    ok = np.random.default_rng(9).random(n) > 0.03
+    r, p, y = quat.to_euler(np.where(ok[:, None], truth, [1, 0, 0, 0]))
+    ref = np.degrees(np.stack([r, p, np.unwrap(y)], axis=1))
+    err = np.where(ok, np.degrees(_whole_error(est, np.where(
+        ok[:, None], truth, [1, 0, 0, 0]))), np.nan)
+    got_ref, got_err = reference_rows(est, truth, ok)
+    assert np.array_equal(got_ref, ref) and np.array_equal(got_err, err, equal_nan=True)
+    assert np.ptp(got_ref[:, 2]) > 7000  # the unwrap across blocks was exercised

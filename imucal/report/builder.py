@@ -184,6 +184,29 @@ def tempcal_section(report: Report, result, prefix: str = "") -> None:
         s.text("warning: " + w, "note")
 
 
+def reference_rows(q: np.ndarray, q_true: np.ndarray, ok: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The reference's roll, pitch and unwrapped yaw (N×3, deg; identity where ``ok`` is
+    False) and the inclination error of ``q`` against it (N, deg; NaN where not ``ok``),
+    made :data:`quaternion.BLOCK` rows at a time (every value its row's, the yaw unwrapped
+    across the blocks by :class:`quaternion.Unwrap`): the whole arrays' result to the bit,
+    without their N×4 copies and temporaries (tester2-5 R5: +148 MB at 1.2 M samples)."""
+    n = len(q_true)
+    ref = np.empty((n, 3))
+    err = np.empty(n)
+    unwrap = quat.Unwrap()
+    for a in range(0, n, quat.BLOCK):
+        b = min(a + quat.BLOCK, n)
+        qt = np.where(ok[a:b, None], q_true[a:b], [1, 0, 0, 0])
+        r, p, y = quat.to_euler(qt)
+        ref[a:b, 0], ref[a:b, 1], ref[a:b, 2] = r, p, unwrap.next(y)
+        err[a:b] = quat.inclination_error(q[a:b], qt)
+    np.degrees(ref, out=ref)
+    np.degrees(err, out=err)
+    err[~ok] = np.nan
+    return ref, err
+
+
 def attitude_section(report: Report, data, fused, q_true=None, rmse=None,
                      prefix: str = "", title: str = "Attitude") -> None:
     s = report.add(Section(f"{prefix}attitude", f"{title} ({fused.method})"))
@@ -192,12 +215,9 @@ def attitude_section(report: Report, data, fused, q_true=None, rmse=None,
     if q_true is not None:
         ok = np.all(np.isfinite(q_true), axis=1)
         if ok.any():
-            r, p, y = quat.to_euler(np.where(ok[:, None], q_true, [1, 0, 0, 0]))
-            ref = np.degrees(np.stack([r, p, np.unwrap(y)], axis=1))
+            ref, err = reference_rows(fused.q, q_true, ok)
             # yaw of 6-axis filters has an arbitrary start: show it relative to the reference
             eul[:, 2] += ref[0, 2] - eul[0, 2]
-            err = np.where(ok, np.degrees(quat.inclination_error(fused.q, np.where(
-                ok[:, None], q_true, [1, 0, 0, 0]))), np.nan)
     s.plot(plots.attitude(data.t, eul, ref, err, fused.method),
            "Roll, pitch, yaw (deg); dashed: reference; bottom: inclination error.")
     if rmse is not None:
