@@ -56,7 +56,7 @@ for path in sys.argv[1:-1]:
     r.pop("created", None)
     out[path] = r
 json.dump(out, open(sys.argv[-1], "w"))
-print("numba" in sys.modules)
+print("scipy.special" in sys.modules, "numba" in sys.modules)
 """
 
 
@@ -72,7 +72,8 @@ def _flat(obj, prefix=""):
 
 
 def test_sample_logs_calibrate_without_numba_to_the_compiled_results(tmp_path):
-    """calibrate of the six- and multi-position sample logs loads no numba; every value equals
+    """calibrate of the six- and multi-position sample logs loads no numba, nor scipy.special
+    (0.3 s for the g-sensitivity F test's p-value: algo/f_distribution); every value equals
     the compiled path's except the gyro fit's, which integrates the moves by the vectorised
     twin (products grouped otherwise): those agree to 1e-9, under 1e-5 of their 1σ."""
     logs = [str(ROOT / "sample_logs" / f"{n}_position.mcap") for n in ("six", "multi")]
@@ -81,8 +82,10 @@ def test_sample_logs_calibrate_without_numba_to_the_compiled_results(tmp_path):
         proc = subprocess.run([sys.executable, "-c", _CALIBRATE, *logs, str(tmp_path / name)],
                               capture_output=True, text=True, timeout=600, check=True,
                               env={**os.environ, **env})
-        runs[name] = json.loads((tmp_path / name).read_text()), proc.stdout.split()[-1]
+        special, numba = proc.stdout.split()[-2:]
+        runs[name] = json.loads((tmp_path / name).read_text()), numba, special
     assert runs["plain"][1] == "False" and runs["jit"][1] == "True"
+    assert runs["plain"][2] == runs["jit"][2] == "False"  # no scipy.special
     differ = 0
     for path in logs:
         plain, jit = dict(_flat(runs["plain"][0][path])), dict(_flat(runs["jit"][0][path]))

@@ -16,6 +16,7 @@ import numpy as np
 
 from imucal.algo import quaternion as quat
 from imucal.algo.clipped_stats import DEFAULT_CLIP, ClipSettings, clipped_mean
+from imucal.algo.f_distribution import f_survival
 from imucal.algo.gravity import EARTH_RATE
 from imucal.algo.integration import integrate_segments
 
@@ -98,8 +99,6 @@ def g_sensitivity_fit(pose_means: np.ndarray, specific_force: np.ndarray) -> GSe
     g = float(np.mean(np.linalg.norm(f, axis=1)))
     if g <= 0 or np.sqrt(max(np.linalg.eigvalsh(fc.T @ fc / n)[0], 0.0)) < G_SENS_MIN_SPREAD * g:
         return None
-    from scipy.special import fdtrc
-
     x = np.column_stack([np.ones(n), f])
     coef, *_ = np.linalg.lstsq(x, m, rcond=None)
     res = m - x @ coef
@@ -108,7 +107,7 @@ def g_sensitivity_fit(pose_means: np.ndarray, specific_force: np.ndarray) -> GSe
     dof = n - 4
     with np.errstate(divide="ignore", invalid="ignore"):
         stat = np.where(rss1 > 0, (rss0 - rss1) / 3.0 / (rss1 / dof), np.inf)
-    p = np.array([float(fdtrc(3, dof, s)) if np.isfinite(s) else 0.0 for s in stat])
+    p = np.array([f_survival(float(s), 3, dof) if np.isfinite(s) else 0.0 for s in stat])
     accepted = p < G_SENS_P / 3.0
     cov_g = np.linalg.inv(x.T @ x)[1:, 1:]
     s2 = rss1 / dof
