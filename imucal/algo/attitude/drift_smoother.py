@@ -728,7 +728,7 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     accelerometer (80 B per sample; issue 19 item 5)."""
     from scipy import signal
 
-    from imucal.algo.attitude.smoother import butter_sos
+    from imucal.algo.attitude.smoother import _backward_pass, butter_sos
 
     n = len(t)
     if n <= 12:  # too short to filter (lowpass_two_way): as it was
@@ -779,11 +779,7 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                         nodes[j0:j1 + 1] - a, sums[j0:j1])
             j0 = j1
         a = z
-    zi = zi0 * out[-1]
-    for z in range(n, 0, -_BLOCK):  # backward, in place (smoother._filtfilt_blocks)
-        a = max(0, z - _BLOCK)
-        y, zi = signal.sosfilt(sos, out[a:z][::-1], axis=0, zi=zi)
-        out[a:z] = y[::-1]
+    _backward_pass(sos, zi0, out, _BLOCK)  # backward, in place (smoother._filtfilt_blocks)
     for a in range(0, n, _BLOCK):  # the direction: _lowpass_i's norm, a block at a time
         blk = out[a:a + _BLOCK]
         blk /= np.maximum(np.linalg.norm(blk, axis=1, keepdims=True), 1e-12)
