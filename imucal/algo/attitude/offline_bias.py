@@ -442,7 +442,7 @@ def still_start_rows(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
     # the first second alone is a short sample of slow noise (DLPF 6, a drone idling: its
     # thirds may differ by more than its own noise says; tester2-5 R2); a first rest that
     # starts at 0 and covers the second is a still start too, its whole mean the bias
-    t = np.arange(len(gyro)) / rate_hz
+    t = np.arange(search_rows(len(gyro), rate_hz)) / rate_hz  # all first_rest reads of it
     found = first_rest(gyro, accel, t, rate_hz, min_s=seconds, strict=True)
     if found is not None and found[0] == 0 and found[1] >= n:
         return int(found[1])
