@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 
 from imucal import mpu6050
@@ -261,22 +262,28 @@ def _canonical(body: bytes, entry_at: int, entry_end: int) -> bytes:
     return body[:name_end] + map_size.to_bytes(4, "little") + body[name_end + 4 : entry_at]
 
 
-_TABLE = []
-for _n in range(256):
-    _c = _n
-    for _ in range(8):
-        _c = (_c >> 1) ^ 0xEDB88320 if _c & 1 else _c >> 1
-    _TABLE.append(_c)
+@functools.cache
+def _crc_table() -> tuple[int, ...]:
+    """CRC-32's byte table (reflected, 0xEDB88320), made when repair first needs it (not on
+    every session load)."""
+    table = []
+    for n in range(256):
+        c = n
+        for _ in range(8):
+            c = (c >> 1) ^ 0xEDB88320 if c & 1 else c >> 1
+        table.append(c)
+    return tuple(table)
 
 
 def _bit_deltas(n: int) -> list[list[int]]:
     """``d[k][bit]``: how much the CRC-32 of an ``n``-byte message changes when that bit of the
     byte ``k`` places before its last one flips (the same for every message of that length, the
     CRC being linear: the register effect of the flipped bit, run through ``k`` more bytes)."""
-    row = [_TABLE[1 << bit] for bit in range(8)]
+    table = _crc_table()
+    row = [table[1 << bit] for bit in range(8)]
     out = [row]
     for _ in range(n - 1):
-        row = [_TABLE[r & 0xFF] ^ (r >> 8) for r in row]
+        row = [table[r & 0xFF] ^ (r >> 8) for r in row]
         out.append(row)
     return out
 
