@@ -701,6 +701,7 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
 
 
 Rows = Callable[[int, int], np.ndarray]
+"""Rows a … z−1 of an N×3 array, made on demand."""
 
 
 def _pass_whole(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float, tau_s: float,

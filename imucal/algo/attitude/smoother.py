@@ -34,7 +34,6 @@ vertical onto the blend by the smallest rotation.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +45,7 @@ from imucal.algo.attitude.drift_smoother import (
     DEFAULT_DRIFT,
     BiasTrajectory,
     DriftSmootherSettings,
+    Rows,
     drift_trajectory,
 )
 from imucal.algo.attitude.gyro_integration import strapdown, strapdown_blocks
@@ -103,10 +103,6 @@ def _reverse(gyro: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return -g_next[::-1], np.ascontiguousarray((t[-1] - t)[::-1])
 
 
-Rows = Callable[[int, int], np.ndarray]
-"""Rows a … z−1 of an N×3 array, made on demand."""
-
-
 def _reversed_rows(x: np.ndarray | Rows, n: int | None = None) -> Rows:
     """Rows a … z−1 of :func:`_reverse`'s gyro (``x`` N×3: −x[N−1], then −x[N−j] at row j),
     made on demand for :func:`filter_blocks` instead of held (24 B per sample); ``x`` may be
@@ -120,7 +116,7 @@ def _reversed_rows(x: np.ndarray | Rows, n: int | None = None) -> Rows:
 
         def get(a: int, z: int) -> np.ndarray:
             return arr[a:z]
-    m = n
+    m = n  # a plain int for the closure (n is int | None to the type checker)
 
     def rows(a: int, z: int) -> np.ndarray:
         out = np.empty((z - a, 3))
@@ -136,10 +132,8 @@ def _reversed_rows(x: np.ndarray | Rows, n: int | None = None) -> Rows:
 class _BiasArrays:
     """A bias and its σ held as arrays (N×3), with :class:`BiasTrajectory`'s row methods."""
 
-    def __init__(self, bias: np.ndarray, sigma: np.ndarray, scale: np.ndarray | None = None
-                 ) -> None:
+    def __init__(self, bias: np.ndarray, sigma: np.ndarray) -> None:
         self.bias, self.sigma = bias, sigma
-        self.scale = np.zeros((3, 3)) if scale is None else scale
 
     def __len__(self) -> int:
         return len(self.bias)
