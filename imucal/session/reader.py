@@ -1378,6 +1378,18 @@ def truncation_reason(session: Session) -> str:
     return session.truncation or "the file is truncated"
 
 
+def _bad_range(values: dict[str, str]) -> str | None:
+    """'KEY = 'VALUE', not one of …' for the first range in a configuration record's values
+    that is not the chip's, or None when both are (or absent)."""
+    from imucal import mpu6050
+
+    for key, allowed in (("accel_range_g", mpu6050.ACCEL_RANGES),
+                         ("gyro_range_dps", mpu6050.GYRO_RANGES)):
+        if key in values and values[key].strip() not in {str(a) for a in allowed}:
+            return f"{key} = {values[key]!r}, not one of {', '.join(map(str, allowed))}"
+    return None
+
+
 def _config(r: _Reader, path: Path) -> SensorConfig:
     """The sensor configuration; ranges that are not the chip's are a damaged record (the
     counts cannot be converted without them), not a default to fall back to."""
@@ -1385,14 +1397,8 @@ def _config(r: _Reader, path: Path) -> SensorConfig:
 
     if ss.CONFIG_METADATA in r.bad_metadata or (
             ss.CONFIG_METADATA not in r.metadata and r.bad_metadata):
-        said = r.bad_metadata.get(ss.CONFIG_METADATA, (0, {}))[1]
-        detail = ""
-        for key, allowed in (("accel_range_g", mpu6050.ACCEL_RANGES),
-                             ("gyro_range_dps", mpu6050.GYRO_RANGES)):
-            if key in said and said[key].strip() not in {str(a) for a in allowed}:
-                detail = (f" (it says {key} = {said[key]!r}, not one of "
-                          f"{', '.join(map(str, allowed))})")
-                break
+        bad = _bad_range(r.bad_metadata.get(ss.CONFIG_METADATA, (0, {}))[1])
+        detail = "" if bad is None else f" (it says {bad})"
         fix = ("no single flipped bit or overwritten setting explains the damage, so it cannot "
                "be restored: a backup copy of the recording is the fix" if r.restore_metadata
                else f"`imucal repair {path.name} -o FIXED.mcap` restores it when its checksum "
@@ -1414,13 +1420,11 @@ def _config(r: _Reader, path: Path) -> SensorConfig:
             "the recording is the fix (the chip's ranges cannot be told from the counts)")
     values = r.metadata.get(ss.CONFIG_METADATA, {})
     cfg = SensorConfig.from_metadata(values)
-    for key, allowed in (("accel_range_g", mpu6050.ACCEL_RANGES),
-                         ("gyro_range_dps", mpu6050.GYRO_RANGES)):
-        if key in values and (values[key].strip() not in {str(a) for a in allowed}):
-            raise ImucalError(
-                f"{path}: its configuration says {key} = {values[key]!r}, not one of "
-                f"{', '.join(map(str, allowed))}: the metadata record is damaged, so the raw "
-                "counts cannot be converted")
+    bad = _bad_range(values)
+    if bad is not None:
+        raise ImucalError(
+            f"{path}: its configuration says {bad}: the metadata record is damaged, so the raw "
+            "counts cannot be converted")
     dlpf = values.get("dlpf_cfg")
     known = {str(d) for d in (*mpu6050.DLPF_TABLE, UNKNOWN_DLPF)}
     if dlpf is not None and dlpf.strip() not in known:  # the counts convert without it: read on
