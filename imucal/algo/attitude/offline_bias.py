@@ -353,8 +353,11 @@ def steady_part(gyro: np.ndarray, accel: np.ndarray, a: int, b: int, m: int,
     for i in range(a, b - m + 1, step):
         if ok(i, i + m):
             j = i + m
-            while j < b and ok(i, min(b, j + max(step, (j - i) // 8))):
-                j = min(b, j + max(step, (j - i) // 8))
+            while j < b:  # grow it while it holds, by an eighth of itself (at least a step)
+                longer = min(b, j + max(step, (j - i) // 8))
+                if not ok(i, longer):
+                    break
+                j = longer
             return i, j
     return None
 
