@@ -53,6 +53,17 @@ averages 50 ms first, so that motor vibration does not count as motion of the at
 vehicle vibrating on the ground (a flight log's ~20 Hz at 4 deg/s σ) would count still while
 drift's figures are of the vibration."""
 
+CALIBRATE_STILL_FRACTION = 0.2
+"""A recording that moves but stands still for more than this fraction of it is tried as a
+calibration (its still stretches may be poses), as one with pose annotations always is."""
+
+
+def tries_calibration(poses: bool, still: float) -> bool:
+    """Whether the report tries a calibration of a recording: it has pose annotations, or it
+    moves (``still`` < :data:`STILL_FRACTION`) with more than
+    :data:`CALIBRATE_STILL_FRACTION` of it still."""
+    return poses or CALIBRATE_STILL_FRACTION < still < STILL_FRACTION
+
 
 def still_fraction(raw: ImuData, quasi: float) -> float:
     """The fraction :func:`analyse` decides by: the smaller of ``quasi`` (the quasi-static
@@ -91,7 +102,7 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
     content = ReportContent(data=data, raw=raw, info=info, q_true=q_true)
     still = still_fraction(raw, float(quasi_static(raw, min_s=1.0).mean())
                            if raw.n > 10 else 0.0)
-    if (raw.poses or 0.2 < still < STILL_FRACTION) and not (table_only and
+    if tries_calibration(bool(raw.poses), still) and not (table_only and
                                                              still >= STILL_FRACTION):
         # (not for a still recording's table: it shows no attitude whatever the calibration)
         step("calibrating")

@@ -145,6 +145,7 @@ def _table_of_counts(session: Path, output: Path, calibration: Path | None,
     from imucal.analysis.report_plan import (
         STILL_FRACTION,
         still_fraction_of_counts,
+        tries_calibration,
         try_calibrate,
         try_calibrate_accel,
     )
@@ -175,13 +176,13 @@ def _table_of_counts(session: Path, output: Path, calibration: Path | None,
     moving = still < STILL_FRACTION
     poses = bool(counts.session is not None and counts.session.poses)
     data, note = None, None
-    if moving and (poses or 0.2 < still):  # analyse tries a calibration: the
+    if moving and tries_calibration(poses, still):  # analyse tries a calibration: the
         probe = session_data(counts, gyro=False)  # accelerometer's part first, the gyro
         poses = bool(probe.poses)  # not decoded (most recordings that move are refused there)
         counts = replace(counts, session=None)  # (its counter: the probe has gaps and poses)
         release()
         passed = False
-        if poses or 0.2 < still:
+        if tries_calibration(poses, still):
             passed, note = try_calibrate_accel(probe)
         if passed:  # the whole calibration decides: on the decoded arrays, which then give
             data = replace(probe, gyro=gyro_values(counts.raw, counts.config))  # the table's
