@@ -84,6 +84,12 @@ def trials():
         yield d, m["opt_quat"], m["movement"].ravel().astype(bool)
 
 
+def _print_coverage(covs: list) -> None:
+    """The summary of per-case (fraction of samples, final axes) within 2σ."""
+    print(f"  coverage: {100 * np.mean([c[0] for c in covs]):.1f} % of samples, final estimate "
+          f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
+
+
 def broad(use_ahrs: bool) -> None:
     names = list(IMUCAL) + (["madgwick (ahrs)", "mahony (ahrs)"] if use_ahrs else [])
     rows = []
@@ -345,9 +351,7 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
         print(f"  {name[:28]:28s} yaw {row['quaternion'][1]:6.2f}° vs VQF {row['vqf'][1]:6.2f}°"
               f"{orc}, 1σ from the bias σ {row['yaw_sigma']:6.2f}°; within 2σ: "
               f"{100 * cov:5.1f} % of samples, final {end}/3 axes")
-    covs = [row["coverage"] for _, row in rows]
-    print(f"  coverage: {100 * np.mean([c[0] for c in covs]):.1f} % of samples, final estimate "
-          f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
+    _print_coverage([row["coverage"] for _, row in rows])
     print("smoother per case: yaw drift against offline VQF's"
           + (" and the smoother's with the true bias (its floor: smooth() with the truth as "
              "its offline bias trajectory)" if rows[0][1]["oracle_s"] is not None else "")
@@ -359,9 +363,7 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
         print(f"  {name[:28]:28s} yaw {row['smoother'][1]:6.2f}° vs offline VQF "
               f"{row['vqf-offline'][1]:6.2f}°{orc}; within 2σ: {100 * cov:5.1f} % of samples, "
               f"final {end}/3 axes")
-    covs = [row["coverage_s"] for _, row in rows]
-    print(f"  coverage: {100 * np.mean([c[0] for c in covs]):.1f} % of samples, final estimate "
-          f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
+    _print_coverage([row["coverage_s"] for _, row in rows])
     for m in ("vqf", "vqf-offline"):
         covs = [row[f"coverage {m}"] for _, row in rows]
         print(f"{m}: its own bias σ (biasSigma, the worst direction's, fuse --json's sigma) "
