@@ -69,6 +69,8 @@ class _Sink:
     def __init__(self, spec: FieldSpec, capacity: int | None):
         self.spec = spec
         self.n = 0
+        self.messages = 0
+        """Block messages kept (a block channel's; :class:`_BlockChannel`)."""
         self.first_seq: int | None = None
         self.last_seq: int | None = None
         """The message sequence numbers of the first and last record kept (file order): with
@@ -122,6 +124,29 @@ class _Sink:
         self.parts.append(extract_fields(records, self.spec))
         self.n += len(records)
 
+    def add_columns(self, block: _BlockChannel, columns: dict[str, np.ndarray], seq: int,
+                    log_time: int) -> None:
+        """Append one block message's samples (its decoded arrays, :func:`ss.decode_block`),
+        on the main thread; ``seq`` is its sequence number, its first sample's index."""
+        k = len(columns["counter"])
+        self.messages += 1
+        if not k:
+            return
+        if self.first_seq is None:
+            self.first_seq = seq
+        self.last_seq = seq + k - 1
+        start = self.reserve(k)
+        if start is not None:
+            block.copy(columns, log_time, self.arrays or {}, start)
+            return
+        if self.arrays is not None:
+            self.parts = [{f: a[: self.n] for f, a in self.arrays.items()}]
+            self.arrays = None
+        part = {f: np.empty((k, *shape), dt) for f, (dt, shape) in self.spec.items()}
+        block.copy(columns, log_time, part, 0)
+        self.parts.append(part)
+        self.n += k
+
     def result(self) -> dict[str, np.ndarray]:
         if self.arrays is not None:
             return {f: a[: self.n] for f, a in self.arrays.items()}
@@ -137,6 +162,58 @@ def _row_bytes(a: np.ndarray) -> np.ndarray:
     if a.ndim == 1:
         return a.view(f"V{a.dtype.itemsize}")
     return a.view(f"V{a.shape[1] * a.dtype.itemsize}")[:, 0]
+
+
+class _BlockChannel:
+    """A block-layout channel (docs/session-format.md, "The block layout"): one message per
+    chunk holds a run of samples, each field an array; read into the same fields as the
+    per-sample channel it stands for."""
+
+    def __init__(self, schema: str) -> None:
+        self.fields = ss.BLOCK_FIELDS[schema]
+        self.topic, self.per_sample_topic = ss.BLOCK_OF[schema]
+        self.truth = schema == ss.TRUTH_BLOCK_SCHEMA
+        self.spec = _TRUTH_FIELDS if self.truth else _SAMPLE_FIELDS
+        """The fields it is read into: the per-sample channel's."""
+        self.sink = _Sink(self.spec, None)
+        self.sample_bytes = sum(np.dtype(dt).itemsize for _n, dt in self.fields)
+
+    def samples_in(self, chunk_size: int) -> int | None:
+        """The samples of a chunk of ``chunk_size`` uncompressed bytes holding one block
+        message (None if no block message has that size)."""
+        return ss.block_samples(self.fields, chunk_size - ss.MESSAGE_HEADER_SIZE)
+
+    def copy(self, columns: dict[str, np.ndarray], log_time: int, dest: dict[str, np.ndarray],
+             start: int) -> None:
+        """Copy a block's arrays into rows ``start``… of the output fields ``dest`` (each
+        column once, straight into its place)."""
+        stop = start + len(columns["counter"])
+        dest["counter"][start:stop] = columns["counter"]
+        if self.truth:
+            for j, name in enumerate(("qw", "qx", "qy", "qz")):
+                dest["q"][start:stop, j] = columns[name]
+            for j, name in enumerate(("wx", "wy", "wz")):
+                dest["omega"][start:stop, j] = columns[name]
+            dest["log_time"][start:stop] = log_time
+            return
+        dest["device_time_us"][start:stop] = columns["device_time_us"]
+        dest["log_time"][start:stop] = columns["log_time_ns"]
+        raw = dest["raw"]
+        for j, name in enumerate(ss.RAW_COLUMNS):
+            raw[start:stop, j] = columns[name]
+
+    def decode(self, record) -> tuple[dict[str, np.ndarray], int, int, int]:
+        """(arrays, sequence, log time, channel id) of one whole block Message record
+        (header and payload); ValueError when it is not one."""
+        if len(record) < ss.MESSAGE_HEADER_SIZE:
+            raise ValueError("block message is shorter than its header")
+        op, length, cid, seq, log_time, _pub = struct.unpack_from("<BQHIQQ", record, 0)
+        if op != mr.OP_MESSAGE or length != len(record) - _HEAD:
+            raise ValueError("not a whole message record")
+        columns = ss.decode_block(self.fields, memoryview(record)[ss.MESSAGE_HEADER_SIZE:])
+        if columns is None:
+            raise ValueError(f"a message on {self.topic} is not laid out as its schema")
+        return columns, seq, log_time, cid
 
 
 class _ChunkJob:
@@ -231,6 +308,10 @@ class _Reader:
         self.channels: dict[int, mr.ChannelRecord] = {}
         self.metadata: dict[str, dict[str, str]] = {}
         self.fixed: dict[int, tuple[np.dtype, _Sink]] = {}
+        self.blocks: dict[int, _BlockChannel] = {}
+        """The block-layout channels (docs/session-format.md, "The block layout")."""
+        self.indexed_channels: dict[int, tuple[int, ...]] = {}
+        """A verified summary's channel ids of the chunk at each offset (its message indexes)."""
         self.poses: list[Pose] = []
         self.capacity: dict[int, int] = {}
         self.compressions: set[str] = set()
@@ -471,6 +552,7 @@ class _Reader:
                         self.indexed_offsets.add(off)
                         if verified:
                             self.indexed_sizes[off] = mr.parse_chunk_index_sizes(rec)
+                            self.indexed_channels[off] = mr.parse_chunk_index_channels(rec)
         except (mr.Truncated, struct.error, ValueError):
             self.summary_note = "the summary is damaged; read by scanning the data"
             self.capacity = {}
@@ -531,6 +613,14 @@ class _Reader:
         schema = self.schemas.get(c.schema_id)
         if schema is None or c.id in self.fixed:
             return
+        if schema.name in ss.BLOCK_FIELDS and c.topic == ss.BLOCK_OF[schema.name][0]:
+            if c.id in self.blocks:
+                return
+            self.check_cdr(c, schema)
+            block = _BlockChannel(schema.name)
+            block.sink = _Sink(block.spec, sum(self.chunk_sizes) // block.sample_bytes)
+            self.blocks[c.id] = block
+            return
         if schema.name == ss.SAMPLE_SCHEMA and c.topic == ss.SAMPLE_TOPIC:
             spec, dtype = _SAMPLE_FIELDS, ss.SAMPLE_RECORD
         elif schema.name == ss.TRUTH_SCHEMA and c.topic == ss.TRUTH_TOPIC:
@@ -539,12 +629,36 @@ class _Reader:
             spec, dtype = _ROS_IMU_FIELDS, ss.ROS_IMU_RECORD
         else:
             return
+        self.check_cdr(c, schema)
+        self.fixed[c.id] = (dtype, _Sink(spec, self.capacity_for(c.id, dtype)))
+
+    def check_cdr(self, c: mr.ChannelRecord, schema: mr.SchemaRecord) -> None:
         if schema.encoding != "ros2msg" or c.message_encoding != "cdr":
             raise ImucalError(
                 f"{self.path}: channel {c.topic} has encoding {c.message_encoding!r} with a "
                 f"{schema.encoding!r} schema, not cdr/ros2msg: it was not written by imucal"
             )
-        self.fixed[c.id] = (dtype, _Sink(spec, self.capacity_for(c.id, dtype)))
+
+    def sink_of(self, cid: int) -> _Sink:
+        """The output of a channel read as data (a fixed-size or a block channel)."""
+        return self.blocks[cid].sink if cid in self.blocks else self.fixed[cid][1]
+
+    def count_of(self, cid: int) -> int | None:
+        """The samples (messages, for a per-sample channel) a verified summary says the
+        channel holds, or None. A block channel's is the sum of its chunks' samples, each
+        chunk's from its size in the summary's chunk index (one block message per chunk: as
+        many chunks as the summary counts messages), else None."""
+        if not self.counts_verified or cid not in self.capacity:
+            return None
+        if cid not in self.blocks:
+            return self.capacity[cid]
+        block = self.blocks[cid]
+        sizes = [self.indexed_sizes[off][2] for off, ids in self.indexed_channels.items()
+                 if ids == (cid,) and off in self.indexed_sizes]
+        got = [block.samples_in(size) for size in sizes]
+        if len(got) != self.capacity[cid] or any(n is None for n in got):
+            return None
+        return sum(n for n in got if n is not None)
 
     def capacity_for(self, cid: int, dtype: np.dtype) -> int | None:
         """Preallocation for a channel: the summary's count, bounded by what the chunks can
@@ -557,7 +671,11 @@ class _Reader:
         """One message record handled alone (unchunked, or not in a run)."""
         cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", buf, body)
         data = buf[body + _MSG_HEAD : body + length]
-        if cid in self.fixed:
+        if cid in self.blocks:
+            block = self.blocks[cid]
+            columns, seq, t, _cid = block.decode(buf[body - _HEAD : body + length])
+            block.sink.add_columns(block, columns, seq, t)
+        elif cid in self.fixed:
             dtype, sink = self.fixed[cid]
             if length != dtype.itemsize - _HEAD and dtype == ss.ROS_IMU_RECORD:
                 return  # another writer's /imu/data (another frame_id): not ours to read
@@ -843,17 +961,23 @@ class _Reader:
         rows: dict[int, int] = {}
         plan = []
         for body, length, size, counts in chunks:
-            fixed = [cid for cid in counts if cid in self.fixed]
+            fixed = [cid for cid in counts if cid in self.fixed or cid in self.blocks]
             if not counts or (fixed and len(counts) > 1):
                 return None
             if not fixed:
-                plan.append(_Planned(body, length, None, 0, 0))
+                plan.append(_Planned(body, length, None, 0, 0, size))
                 continue
             cid = fixed[0]
-            n = counts[cid]
-            if n == 0 or n * self.fixed[cid][0].itemsize != size:
-                return None
-            plan.append(_Planned(body, length, cid, n, rows.get(cid, 0)))
+            if cid in self.blocks:  # one block message, its samples told by its size
+                got = self.blocks[cid].samples_in(size)
+                if counts[cid] != 1 or not got:
+                    return None
+                n = got
+            else:
+                n = counts[cid]
+                if n == 0 or n * self.fixed[cid][0].itemsize != size:
+                    return None
+            plan.append(_Planned(body, length, cid, n, rows.get(cid, 0), size))
             rows[cid] = rows.get(cid, 0) + n
         return plan
 
@@ -870,12 +994,12 @@ class _Reader:
             if c.cid is not None:
                 total[c.cid] = c.start + c.n
         out = {cid: {f: np.empty((n, *shape), dt) for f, (dt, shape) in
-                     self.fixed[cid][1].spec.items()} for cid, n in total.items()}
+                     self.sink_of(cid).spec.items()} for cid, n in total.items()}
         dest = {cid: {f: _row_bytes(a) for f, a in arrays.items()} for cid, arrays in out.items()}
-        checks = {cid: _RecordCheck(self.fixed[cid][0], cid) for cid in total}
+        checks = {cid: _RecordCheck(self.fixed[cid][0], cid) for cid in total
+                  if cid in self.fixed}
         specs = self.specs()
-        largest = max((c.n * self.fixed[c.cid][0].itemsize for c in plan if c.cid is not None),
-                      default=0)
+        largest = max((c.size for c in plan if c.cid is not None), default=0)
         results: list[Any] = [None] * len(plan)
         taken = itertools.count()
         stop = threading.Event()
@@ -897,10 +1021,16 @@ class _Reader:
                     data, note = self.decompress_chunk(
                         c.body, c.length, specs, *((buf, raw) if c.cid is not None else ()))
                 except _Corrupt as why:
-                    results[i] = (0, None, None, (c.length + _HEAD, str(why), -1, -1))
+                    results[i] = (0, None, None, (c.length + _HEAD, str(why), -1, -1), 0)
                     continue
                 if c.cid is None:
                     results[i] = bytes(data)
+                    continue
+                if c.cid in self.blocks:
+                    results[i] = self.planned_block(c, data, out[c.cid])
+                    if results[i] is False:
+                        stop.set()
+                        return
                     continue
                 rec = np.frombuffer(data, self.fixed[c.cid][0])
                 if len(rec) > c.n or (note is None and len(rec) != c.n) or not checks[c.cid](rec):
@@ -912,8 +1042,8 @@ class _Reader:
                     dst[c.start : c.start + len(rec)] = _row_bytes(
                         rec[f] if f == "log_time" else payload[f])
                 seq = rec["sequence"]
-                results[i] = (len(rec), int(seq[0]), int(seq[-1]), note) if len(rec) else \
-                    (0, None, None, note)
+                results[i] = (len(rec), int(seq[0]), int(seq[-1]), note, 0) if len(rec) else \
+                    (0, None, None, note, 0)
 
         with ThreadPoolExecutor(max_workers=_PLANNED_WORKERS) as pool:
             try:
@@ -940,7 +1070,7 @@ class _Reader:
                 continue
             if isinstance(r, bytes):
                 continue
-            n, first, last, note = r
+            n, first, last, note, messages = r
             if note is not None:
                 self.note_damage(c.body - _HEAD, note[0], note[1],
                                  None if note[2] < 0 else (note[2], note[3]))
@@ -949,7 +1079,8 @@ class _Reader:
             if c.cid is None:
                 continue
             kept[c.cid].append((c.start, n))
-            sink = self.fixed[c.cid][1]
+            sink = self.sink_of(c.cid)
+            sink.messages += messages
             if n:
                 sink.first_seq = first if sink.first_seq is None else sink.first_seq
                 sink.last_seq = last
@@ -960,7 +1091,7 @@ class _Reader:
                 except (struct.error, ValueError, UnicodeDecodeError):
                     self.damaged.append((body - _HEAD, length + _HEAD, "malformed metadata"))
         for cid, runs in kept.items():
-            sink = self.fixed[cid][1]
+            sink = self.sink_of(cid)
             arrays = out[cid]
             if any(n < c_n for (_, n), c_n in zip(runs, [c.n for c in plan if c.cid == cid],
                                                  strict=True)):  # close up the damaged rows
@@ -969,6 +1100,21 @@ class _Reader:
             sink.arrays, sink.parts = arrays, []
             sink.n = sum(n for _, n in runs)
         return True
+
+    def planned_block(self, c: _Planned, data, dest: dict[str, np.ndarray]) -> Any:
+        """A worker's part of one planned chunk of a block channel: its one block message
+        decoded and copied into the planned rows of ``dest``; (samples, first and last sample
+        index, None, 1 message), or False when it is not the block its plan says."""
+        assert c.cid is not None
+        block = self.blocks[c.cid]
+        try:
+            columns, seq, t, cid = block.decode(data)
+        except ValueError:
+            return False
+        if cid != c.cid or len(columns["counter"]) != c.n:
+            return False
+        block.copy(columns, t, dest, c.start)
+        return (c.n, seq, seq + c.n - 1, None, 1)
 
     # ------------------------------------------------------------------ 3b: the general path
     def process_general(self, items: list[tuple[int, int, int]]) -> None:
@@ -1155,6 +1301,8 @@ class _Planned(NamedTuple):
     cid: int | None
     n: int
     start: int
+    size: int
+    """The chunk's uncompressed size."""
 
 
 class _RecordCheck:
@@ -1455,6 +1603,9 @@ def _truth_params(r: _Reader) -> dict | None:
 
 def _assemble(r: _Reader, path: Path, size: int) -> Session:
     sample_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.SAMPLE_RECORD]
+    sample_ids += [cid for cid, b in r.blocks.items() if not b.truth]
+    if len(sample_ids) > 1:  # both layouts in one file (not imucal's): the one with samples
+        sample_ids.sort(key=lambda cid: r.sink_of(cid).n == 0)
     if not sample_ids and r.truncated:
         raise ImucalError(
             f"{path}: {r.problem or 'the file is damaged'}, before any samples: nothing "
@@ -1473,11 +1624,14 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
             f"{path}: no {ss.SAMPLE_TOPIC} channel (topics: {', '.join(topics) or 'none'}): "
             "not an imucal session; export other data to a contract CSV (t, ax..gz) instead"
         )
-    s = r.fixed[sample_ids[0]][1].result()
+    s = r.sink_of(sample_ids[0]).result()
     truth = None
     truth_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.TRUTH_RECORD]
+    truth_ids += [cid for cid, b in r.blocks.items() if b.truth]
+    if len(truth_ids) > 1:
+        truth_ids.sort(key=lambda cid: r.sink_of(cid).n == 0)
     if truth_ids:
-        t = r.fixed[truth_ids[0]][1].result()
+        t = r.sink_of(truth_ids[0]).result()
         if len(t["counter"]):
             truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"])
     truth_params = _truth_params(r)
@@ -1489,12 +1643,16 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     for c in sorted(r.channels.values(), key=lambda c: c.id):
         schema = r.schemas.get(c.schema_id)
         count = None
-        if c.id in r.fixed:
+        entry: dict[str, Any] = {}
+        if c.id in r.blocks:
+            count = r.blocks[c.id].sink.messages
+            entry["samples"] = r.blocks[c.id].sink.n
+        elif c.id in r.fixed:
             count = r.fixed[c.id][1].n
         elif c.topic == ss.POSE_TOPIC:
             count = len(r.poses)
         channels.append({"topic": c.topic, "schema": schema.name if schema else "",
-                         "encoding": c.message_encoding, "messages": count})
+                         "encoding": c.message_encoding, "messages": count, **entry})
     return Session(
         config=config,
         raw=s["raw"],
@@ -1539,23 +1697,27 @@ def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]]) -> dict[str,
                            "ignored")
     if r.truncated:
         for cid, c in r.channels.items():
-            if c.topic not in LOST_WORDS:
+            # a block channel's losses are samples, named by the per-sample topic: the same
+            # words and keys whatever the layout (docs/session-format.md, "The block layout")
+            topic = r.blocks[cid].per_sample_topic if cid in r.blocks else c.topic
+            if topic not in LOST_WORDS:
                 continue
-            if cid in r.fixed:
-                sink = r.fixed[cid][1]
+            if cid in r.fixed or cid in r.blocks:
+                sink = r.sink_of(cid)
                 n, first, last = sink.n, sink.first_seq, sink.last_seq
             elif c.topic == ss.POSE_TOPIC:
                 n, first, last = len(r.poses), None, None
             else:
                 continue
-            if r.counts_verified and cid in r.capacity:
-                missing = max(0, r.capacity[cid] - n)
+            count = r.count_of(cid)
+            if count is not None:
+                missing = max(0, count - n)
             elif first is not None and last is not None and last - first + 1 >= n:
                 missing = first + (last - first + 1 - n)
             else:
                 continue
             if missing:
-                lost[c.topic] = lost.get(c.topic, 0) + missing
+                lost[topic] = lost.get(topic, 0) + missing
     order = list(LOST_WORDS)
     return dict(sorted(lost.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order
                                                       else len(order), kv[0])))
@@ -1574,8 +1736,8 @@ def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]]) ->
     except ValueError:
         r.notes.append(f"the {ss.REPAIR_METADATA} record is damaged: its counts were ignored")
         before = after = 0
-    sink = r.fixed[cid][1]
-    count = r.capacity.get(cid) if r.counts_verified else None
+    sink = r.sink_of(cid)
+    count = r.count_of(cid)
     if r.damaged and sink.n == 0 and count:
         return before + count, after  # every sample was in the damaged chunks
     if not r.damaged or sink.first_seq is None or sink.last_seq is None:
@@ -1592,19 +1754,30 @@ def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]]) ->
 def read_session_reference(path: str | Path) -> dict[str, np.ndarray]:
     """Slow, obvious reader: the ``mcap`` library's iterator and ``struct`` per message.
 
-    Returns the sample channel's fields (raw, counter, device_time_us, log_time); for tests."""
+    Returns the sample channel's fields (raw, counter, device_time_us, log_time); for tests.
+    Block messages (docs/session-format.md, "The block layout") are decoded by the
+    ``mcap_ros2`` library from their schema, sample by sample."""
     from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
     raws, counters, dev, logs = [], [], [], []
     fmt = struct.Struct("<IQI7h")
     with open(path, "rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages(topics=[ss.SAMPLE_TOPIC]):
-            del channel
-            _encap, t_us, counter, *raw = fmt.unpack(message.data)
-            raws.append(raw)
-            counters.append(counter)
-            dev.append(t_us)
-            logs.append(message.log_time)
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _schema, _channel, message, msg in reader.iter_decoded_messages(
+                topics=[ss.SAMPLE_TOPIC, ss.SAMPLE_BLOCK_TOPIC]):
+            if _channel.topic == ss.SAMPLE_TOPIC:
+                _encap, t_us, counter, *raw = fmt.unpack(message.data)
+                raws.append(raw)
+                counters.append(counter)
+                dev.append(t_us)
+                logs.append(message.log_time)
+                continue
+            for i in range(len(msg.counter)):
+                raws.append([getattr(msg, name)[i] for name in ss.RAW_COLUMNS])
+                counters.append(msg.counter[i])
+                dev.append(msg.device_time_us[i])
+                logs.append(msg.log_time_ns[i])
     return {
         "raw": np.array(raws, dtype=np.int16).reshape(-1, 7),
         "counter": np.array(counters, dtype=np.uint32),

@@ -179,8 +179,15 @@ ZSTD_LEVEL = 1
 fixed-size records, no smaller (bench/bench_store.py measures them)."""
 
 
-def compress(data, compression: str):
-    """Compress a chunk's records (bytes or any contiguous buffer, such as a numpy array)."""
+BLOCK_ZSTD_LEVEL = 3
+"""zstd level of the block layout's chunks: on its columns level 3 takes the sample logs to
+0.57–0.63x their decoded arrays where level 1 leaves 0.66–0.73x (and -1 0.63–0.67x), and
+decompresses as fast (docs/session-format.md, "Size")."""
+
+
+def compress(data, compression: str, level: int | None = None):
+    """Compress a chunk's records (bytes or any contiguous buffer, such as a numpy array);
+    ``level`` is zstd's (default :data:`ZSTD_LEVEL`)."""
     if compression == "":
         return data
     if compression == "lz4":
@@ -195,7 +202,8 @@ def compress(data, compression: str):
     if compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(data)
+        return zstandard.ZstdCompressor(level=ZSTD_LEVEL if level is None else level
+                                        ).compress(data)
     raise ValueError(f"unknown compression {compression!r}")
 
 
@@ -684,3 +692,9 @@ class Truncated(Exception):
     def __init__(self, offset: int):
         super().__init__(offset)
         self.offset = offset
+
+
+def parse_chunk_index_channels(body) -> tuple[int, ...]:
+    """The channel ids of a ChunkIndex record's message index offsets (the chunk's channels)."""
+    c = Cursor(body, 32)
+    return tuple(c.id_map())

@@ -8,6 +8,7 @@ See docs/session-format.md.
 
 from __future__ import annotations
 
+import functools
 import struct
 
 import numpy as np
@@ -195,3 +196,131 @@ ROS_IMU_RECORD = record_dtype(ROS_IMU_PAYLOAD)
 
 FIXED_SCHEMAS = {SAMPLE_SCHEMA: SAMPLE_PAYLOAD, TRUTH_SCHEMA: TRUTH_PAYLOAD}
 """Schemas whose messages have a fixed size and are read as arrays."""
+
+
+# ----------------------------------------------------------------------------- the block layout
+# One message holds a run of consecutive samples, each field an array (docs/session-format.md,
+# "The block layout"): a chunk then compresses each field's values side by side, which is what
+# takes a session below the size of its decoded arrays.
+SAMPLE_BLOCK_TOPIC = "/imu/raw_block"
+SAMPLE_BLOCK_SCHEMA = "imucal_msgs/msg/Mpu6050RawBlock"
+SAMPLE_BLOCK_MSGDEF = """\
+# Consecutive MPU-6050 samples exactly as the device produced them, one array element per
+# sample: element i of every array belongs to the same sample, in the order they were read.
+# Each field means what the same field of imucal_msgs/msg/Mpu6050Raw means; raw counts at the
+# configured full-scale ranges (metadata record "imucal.config").
+uint64[] device_time_us
+# The host's time of reception of each sample, ns since the Unix epoch (the MCAP log_time of
+# this message is its first sample's).
+uint64[] log_time_ns
+uint32[] counter
+int16[] accel_x
+int16[] accel_y
+int16[] accel_z
+int16[] temperature
+int16[] gyro_x
+int16[] gyro_y
+int16[] gyro_z
+"""
+SAMPLE_BLOCK_FIELDS: tuple[tuple[str, str], ...] = (
+    ("device_time_us", "<u8"), ("log_time_ns", "<u8"), ("counter", "<u4"),
+    ("accel_x", "<i2"), ("accel_y", "<i2"), ("accel_z", "<i2"), ("temperature", "<i2"),
+    ("gyro_x", "<i2"), ("gyro_y", "<i2"), ("gyro_z", "<i2"),
+)
+"""The sequences of :data:`SAMPLE_BLOCK_MSGDEF`, in order: the 8-byte ones first, so CDR pads
+only between the int16 arrays of an odd number of samples."""
+RAW_COLUMNS = ("accel_x", "accel_y", "accel_z", "temperature", "gyro_x", "gyro_y", "gyro_z")
+"""The block's arrays that make up a session's N×7 ``raw`` counts, in its column order."""
+
+TRUTH_BLOCK_TOPIC = "/imucal/truth_block"
+TRUTH_BLOCK_SCHEMA = "imucal_msgs/msg/TruthBlock"
+TRUTH_BLOCK_MSGDEF = """\
+# Simulator ground truth of consecutive raw samples, one array element per sample; each field
+# means what the same field of imucal_msgs/msg/Truth means.
+# Attitude quaternion (scalar first) rotating sensor-frame vectors into the world frame (ENU).
+float64[] qw
+float64[] qx
+float64[] qy
+float64[] qz
+# True angular rate of the sensor in its own frame, rad/s (includes the Earth's rotation).
+float64[] wx
+float64[] wy
+float64[] wz
+# The raw sample (device counter) each element belongs to.
+uint32[] counter
+"""
+TRUTH_BLOCK_FIELDS: tuple[tuple[str, str], ...] = (
+    ("qw", "<f8"), ("qx", "<f8"), ("qy", "<f8"), ("qz", "<f8"),
+    ("wx", "<f8"), ("wy", "<f8"), ("wz", "<f8"), ("counter", "<u4"),
+)
+
+BLOCK_FIELDS = {SAMPLE_BLOCK_SCHEMA: SAMPLE_BLOCK_FIELDS, TRUTH_BLOCK_SCHEMA: TRUTH_BLOCK_FIELDS}
+"""Block schemas → their sequences (name, numpy dtype), in order."""
+BLOCK_OF = {SAMPLE_BLOCK_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
+            TRUTH_BLOCK_SCHEMA: (TRUTH_BLOCK_TOPIC, TRUTH_TOPIC)}
+"""Block schema → (its topic, the topic of the per-sample layout it stands for)."""
+
+
+@functools.lru_cache(maxsize=4096)
+def block_layout(fields: tuple[tuple[str, str], ...], n: int
+                 ) -> tuple[tuple[tuple[str, int, int, np.dtype], ...], int]:
+    """Where a block message of ``n`` samples keeps each sequence: ([(name, offset of its u32
+    length, offset of its first element, dtype)], payload size), offsets counted from the
+    payload's start (the 4-byte CDR encapsulation header). CDR (XCDR1) aligns a sequence's
+    length to 4 and its elements to their size, both counted from the end of that header."""
+    out = []
+    pos = 0  # from the end of the encapsulation header
+    for name, dt in fields:
+        dtype = np.dtype(dt)
+        pos += -pos % 4
+        length_at = pos
+        pos += 4
+        pos += -pos % dtype.itemsize
+        out.append((name, 4 + length_at, 4 + pos, dtype))
+        pos += n * dtype.itemsize
+    return tuple(out), 4 + pos
+
+
+
+def block_samples(fields: tuple[tuple[str, str], ...], payload_size: int) -> int | None:
+    """The number of samples of a block message whose payload has ``payload_size`` bytes
+    (None when no number gives that size): the size grows by a fixed amount per sample, give or
+    take the padding, so it names its count."""
+    per = sum(np.dtype(dt).itemsize for _n, dt in fields)
+    base = block_layout(fields, 0)[1]
+    guess = (payload_size - base) // per
+    for n in (guess, guess - 1, guess + 1):
+        if n >= 0 and block_layout(fields, n)[1] == payload_size:
+            return int(n)
+    return None
+
+
+def encode_block(fields: tuple[tuple[str, str], ...], columns: dict[str, np.ndarray]) -> bytes:
+    """The CDR payload (with its encapsulation header) of one block message holding
+    ``columns`` (name → 1-D array, every one of the same length)."""
+    n = len(columns[fields[0][0]])
+    layout, size = block_layout(fields, n)
+    buf = np.zeros(size, np.uint8)
+    buf[:4].view("<u4")[0] = CDR_LE_HEADER
+    for name, length_at, at, dtype in layout:
+        buf[length_at : length_at + 4].view("<u4")[0] = n
+        buf[at : at + n * dtype.itemsize].view(dtype)[:] = columns[name]
+    return buf.tobytes()
+
+
+def decode_block(fields: tuple[tuple[str, str], ...], payload) -> dict[str, np.ndarray] | None:
+    """The arrays of one block message's CDR payload (views into it), or None when it is not
+    one laid out as :func:`encode_block` writes it: little-endian plain CDR, every sequence
+    as long as the first, the size exactly theirs."""
+    if len(payload) < 8:
+        return None
+    encap, n = struct.unpack_from("<II", payload, 0)
+    layout, size = block_layout(fields, n)
+    if encap != CDR_LE_HEADER or size != len(payload):
+        return None
+    out = {}
+    for name, length_at, at, dtype in layout:
+        if struct.unpack_from("<I", payload, length_at)[0] != n:
+            return None
+        out[name] = np.frombuffer(payload, dtype, n, at)
+    return out

@@ -59,12 +59,35 @@ def chunk_samples_for(rate_hz: float, compression: str = "lz4") -> int:
 
 
 DEFAULT_COMPRESSION = "lz4"
+"""The per-sample layout's codec (its LZ4 blocks, each checked alone, bound what damage costs)."""
+LAYOUTS = ("samples", "blocks")
+"""How samples are stored: one message per sample (``samples``: /imu/raw, /imucal/truth) or
+one message per chunk holding each field as an array (``blocks``: /imu/raw_block,
+/imucal/truth_block); docs/session-format.md, "The block layout"."""
+DEFAULT_LAYOUT = "samples"
+BLOCK_COMPRESSION = "zstd"
+"""The block layout's codec: its columns compress to about half the decoded arrays with zstd
+(bench/bench_store.py; docs/session-format.md, "Size")."""
+
+_SAMPLE_COLUMNS = np.dtype([("device_time_us", "<u8"), ("log_time", "<u8"), ("counter", "<u4"),
+                            ("raw", "<i2", (7,))])
+"""A block's samples while they wait for their chunk (one row per sample)."""
+_TRUTH_COLUMNS = np.dtype([("q", "<f8", (4,)), ("omega", "<f8", (3,)), ("counter", "<u4"),
+                           ("log_time", "<u8")])
+
+
+def default_compression(layout: str) -> str:
+    """The codec a layout is written with unless another is asked for."""
+    return BLOCK_COMPRESSION if layout == "blocks" else DEFAULT_COMPRESSION
 
 
 class SessionWriter:
     """Writes one session file.
 
-    ``compression`` is "lz4" (default: fastest to read), "zstd" (smaller) or "" (none).
+    ``layout`` is "samples" (one message per sample) or "blocks" (one message per chunk, each
+    field an array: a file about half the decoded arrays; docs/session-format.md).
+    ``compression`` is "lz4", "zstd" or "" (none); by default lz4 for the per-sample layout
+    (fastest to read) and zstd for blocks (:data:`BLOCK_COMPRESSION`).
     ``chunk_samples`` bounds a chunk; by default (:func:`chunk_samples_for`) an LZ4 chunk
     holds 16384 samples of 64 KB blocks that each carry a checksum, so damage costs a block
     (about 1070 samples), and other chunks about a second at the configuration's nominal rate.
@@ -86,10 +109,17 @@ class SessionWriter:
         truth_params: dict | None = None,
         with_truth: bool = False,
         ros_imu: bool = False,
-        compression: str = DEFAULT_COMPRESSION,
+        compression: str | None = None,
         chunk_samples: int | None = None,
         exclusive: bool = False,
+        layout: str | None = None,
     ) -> None:
+        self.layout = DEFAULT_LAYOUT if layout is None else layout
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"unknown session layout {layout!r}")
+        if compression is None:
+            compression = default_compression(self.layout)
+        self.blocks = self.layout == "blocks"
         self.path = Path(path)
         self.compression = compression
         self.chunk_samples = int(chunk_samples_for(config.rate_hz, compression)
@@ -105,6 +135,9 @@ class SessionWriter:
         self._chunk_indexes: list[bytes] = []
         self._metadata_index: list[bytes] = []
         self._counts: dict[int, int] = {}
+        self._samples_written: dict[int, int] = {}
+        """Samples written per block channel: a block message's sequence number is its first
+        sample's index (docs/session-format.md)."""
         self._times: list[int | None] = [None, None]
         self._pending: dict[int, list[np.ndarray]] = {SAMPLE_CHANNEL: [], TRUTH_CHANNEL: [],
                                                       ROS_IMU_CHANNEL: []}
@@ -113,17 +146,21 @@ class SessionWriter:
         self._pose_times: list[int] = []
         self._closed = False
 
+        sample = ((ss.SAMPLE_BLOCK_SCHEMA, ss.SAMPLE_BLOCK_MSGDEF, ss.SAMPLE_BLOCK_TOPIC)
+                  if self.blocks else (ss.SAMPLE_SCHEMA, ss.SAMPLE_MSGDEF, ss.SAMPLE_TOPIC))
+        truth = ((ss.TRUTH_BLOCK_SCHEMA, ss.TRUTH_BLOCK_MSGDEF, ss.TRUTH_BLOCK_TOPIC)
+                 if self.blocks else (ss.TRUTH_SCHEMA, ss.TRUTH_MSGDEF, ss.TRUTH_TOPIC))
         self._schemas = [
-            mr.schema(1, ss.SAMPLE_SCHEMA, "ros2msg", ss.SAMPLE_MSGDEF.encode()),
+            mr.schema(1, sample[0], "ros2msg", sample[1].encode()),
             mr.schema(3, ss.POSE_SCHEMA, "ros2msg", ss.POSE_MSGDEF.encode()),
         ]
         self._channels = [
-            mr.channel(SAMPLE_CHANNEL, 1, ss.SAMPLE_TOPIC, "cdr"),
+            mr.channel(SAMPLE_CHANNEL, 1, sample[2], "cdr"),
             mr.channel(POSE_CHANNEL, 3, ss.POSE_TOPIC, "cdr"),
         ]
         if with_truth:
-            self._schemas.append(mr.schema(2, ss.TRUTH_SCHEMA, "ros2msg", ss.TRUTH_MSGDEF.encode()))
-            self._channels.append(mr.channel(TRUTH_CHANNEL, 2, ss.TRUTH_TOPIC, "cdr"))
+            self._schemas.append(mr.schema(2, truth[0], "ros2msg", truth[1].encode()))
+            self._channels.append(mr.channel(TRUTH_CHANNEL, 2, truth[2], "cdr"))
         self._with_truth = with_truth
         if ros_imu:
             self._schemas.append(mr.schema(4, ss.ROS_IMU_SCHEMA, "ros2msg",
@@ -152,6 +189,16 @@ class SessionWriter:
         """Append samples: ``raw`` N×7 int16 (accel xyz, temperature, gyro xyz counts),
         device ``counter`` (uint32), device time (µs), host log time (ns since the epoch)."""
         for s in self._pieces(SAMPLE_CHANNEL, len(raw)):
+            if self.blocks:
+                rows = np.empty(s.stop - s.start, _SAMPLE_COLUMNS)
+                rows["device_time_us"] = device_time_us[s]
+                rows["log_time"] = log_time_ns[s]
+                rows["counter"] = counter[s]
+                rows["raw"] = raw[s]
+                self._queue(SAMPLE_CHANNEL, rows)
+                if self._ros_imu:
+                    self._queue(ROS_IMU_CHANNEL, self._ros_imu_records(raw[s], log_time_ns[s]))
+                continue
             rec = np.empty(s.stop - s.start, ss.SAMPLE_RECORD)
             self._fill_header(rec, SAMPLE_CHANNEL, log_time_ns[s])
             p = rec["payload"]
@@ -189,6 +236,14 @@ class SessionWriter:
         if not self._with_truth:
             raise RuntimeError("SessionWriter was created without with_truth=True")
         for s in self._pieces(TRUTH_CHANNEL, len(q)):
+            if self.blocks:
+                rows = np.empty(s.stop - s.start, _TRUTH_COLUMNS)
+                rows["q"] = q[s]
+                rows["omega"] = omega[s]
+                rows["counter"] = counter[s]
+                rows["log_time"] = log_time_ns[s]
+                self._queue(TRUTH_CHANNEL, rows)
+                continue
             rec = np.empty(s.stop - s.start, ss.TRUTH_RECORD)
             self._fill_header(rec, TRUTH_CHANNEL, log_time_ns[s])
             p = rec["payload"]
@@ -328,6 +383,9 @@ class SessionWriter:
         full = n - n % self.chunk_samples if not force else n
         for i in range(0, full, self.chunk_samples):
             part = rec[i : i + self.chunk_samples]
+            if rec.dtype in (_SAMPLE_COLUMNS, _TRUTH_COLUMNS):
+                self._write_block(channel, part)
+                continue
             lt = part["log_time"]
             self._write_chunk(part.view(np.uint8), int(lt.min()), int(lt.max()), channel, lt,
                               np.arange(len(part), dtype=np.uint64) * rec.dtype.itemsize)
@@ -336,11 +394,38 @@ class SessionWriter:
         if len(rest):
             pending.append(rest)
 
+    def _write_block(self, channel: int, rows: np.ndarray) -> None:
+        """One block message of ``rows`` (one per sample) in a chunk of its own; its log time
+        is its first sample's, its sequence number its first sample's index on the channel."""
+        if rows.dtype == _SAMPLE_COLUMNS:
+            fields = ss.SAMPLE_BLOCK_FIELDS
+            columns = {"device_time_us": rows["device_time_us"], "log_time_ns": rows["log_time"],
+                       "counter": rows["counter"]}
+            raw = rows["raw"]
+            columns.update({name: raw[:, j] for j, name in enumerate(ss.RAW_COLUMNS)})
+        else:
+            fields = ss.TRUTH_BLOCK_FIELDS
+            q, omega = rows["q"], rows["omega"]
+            columns = {"qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3],
+                       "wx": omega[:, 0], "wy": omega[:, 1], "wz": omega[:, 2],
+                       "counter": rows["counter"]}
+        payload = ss.encode_block(fields, columns)
+        t = int(rows["log_time"][0])
+        first = self._samples_written.get(channel, 0)
+        self._samples_written[channel] = first + len(rows)
+        seq = self._counts.get(channel, 0)
+        self._counts[channel] = seq + 1
+        head = struct.pack("<BQHIQQ", mr.OP_MESSAGE, mr.MESSAGE_BODY_HEADER_SIZE + len(payload),
+                           channel, first & 0xFFFFFFFF, t, t)
+        self._write_chunk(head + payload, t, t, channel, np.array([t], np.uint64),
+                          np.zeros(1, np.uint64))
+
     def _write_chunk(self, data: bytes | np.ndarray, start_ns: int, end_ns: int, channel: int,
                      log_times: np.ndarray, offsets: np.ndarray) -> None:
         """One chunk of one channel's records, then its MessageIndex record (each message's
         log time and offset in the chunk), as indexed readers such as rosbags expect."""
-        comp = mr.compress(data, self.compression)
+        comp = mr.compress(data, self.compression,
+                           mr.BLOCK_ZSTD_LEVEL if self.blocks else None)
         head, _ = mr.chunk(start_ns, end_ns, len(data), mr.crc32(data), self.compression, comp)
         offset = self._pos
         self._write(head)
@@ -407,15 +492,16 @@ def _open_locked(path: Path, exclusive: bool):
     return os.fdopen(fd, "wb"), True
 
 
-def write_session(path: str | Path, session, compression: str = DEFAULT_COMPRESSION,
-                  ros_imu: bool = False, extra_metadata: dict[str, dict[str, str]] | None = None
-                  ) -> None:
+def write_session(path: str | Path, session, compression: str | None = None,
+                  ros_imu: bool = False, extra_metadata: dict[str, dict[str, str]] | None = None,
+                  layout: str | None = None) -> None:
     """Write a whole :class:`~imucal.session.model.Session` (e.g. one recovered by the reader);
-    ``extra_metadata`` adds metadata records (name → string map), e.g. a flight log's source."""
+    ``extra_metadata`` adds metadata records (name → string map), e.g. a flight log's source;
+    ``layout`` and ``compression`` as :class:`SessionWriter`'s."""
     truth = session.truth
     with SessionWriter(path, session.config, truth_params=session.truth_params,
                        with_truth=truth is not None, ros_imu=ros_imu,
-                       compression=compression) as w:
+                       compression=compression, layout=layout) as w:
         for name, values in (extra_metadata or {}).items():
             w.add_metadata(name, values)
         t_first = int(session.log_time_ns[0]) if session.samples else 0

@@ -1,0 +1,178 @@
+"""The block layout of the session store (docs/session-format.md, "The block layout"): one
+message per chunk holding each field as an array. Exact round trips, the same session as the
+per-sample layout, every reading path equal, and other MCAP readers decoding every message."""
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from test_store import _read_both, assert_same_session, random_samples
+
+from imucal.session import schema as ss
+from imucal.session.model import Pose, SensorConfig
+from imucal.session.reader import read_session, read_session_reference
+from imucal.session.writer import SessionWriter, write_session
+
+CFG = SensorConfig(accel_range_g=4, gyro_range_dps=1000, dlpf_cfg=2, smplrt_div=4,
+                   rate_hz=1000.0, source="serial", start_time="2026-12-12T08:00:00+00:00")
+
+
+def write_both(tmp_path: Path, n: int, *, compression: str | None = None,
+               chunk_samples: int | None = None, piece: int = 7777, seed: int = 0,
+               ros_imu: bool = False, flush: bool = False) -> tuple[Path, Path, tuple]:
+    """The same samples, truth and poses written in both layouts, in uneven pieces (as a live
+    capture delivers them), with a flush after each when ``flush`` (capture's one-second
+    flushes)."""
+    raw, counter, dev, log = random_samples(n, seed=seed, counter0=(1 << 32) - 1000)
+    rng = np.random.default_rng(seed + 1)
+    q, omega = rng.normal(size=(n, 4)), rng.normal(size=(n, 3))
+    paths = []
+    for layout in ("samples", "blocks"):
+        path = tmp_path / f"{layout}.mcap"
+        with SessionWriter(path, CFG, truth_params={"gravity": 9.81}, with_truth=True,
+                           compression=compression, chunk_samples=chunk_samples,
+                           layout=layout, ros_imu=ros_imu) as w:
+            for a in range(0, n, piece):
+                s = slice(a, a + piece)
+                w.write_samples(raw[s], counter[s], dev[s], log[s])
+                w.write_truth(counter[s], q[s], omega[s], log[s])
+                if a % (3 * piece) == 0:
+                    w.write_pose(Pose(a // piece, a, a + 100, "z up", [0.0, 0.0, 1.0]),
+                                 int(log[a]))
+                if flush:
+                    w.flush()
+        paths.append(path)
+    return paths[0], paths[1], (raw, counter, dev, log, q, omega)
+
+
+def same_data(a, b) -> None:
+    for f in ("raw", "counter", "device_time_us", "log_time_ns"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+        assert getattr(a, f).dtype == getattr(b, f).dtype, f
+    for f in ("counter", "q", "omega"):
+        assert np.array_equal(getattr(a.truth, f), getattr(b.truth, f)), f
+    assert a.poses == b.poses and a.metadata == b.metadata and a.config == b.config
+    assert a.truth_params == b.truth_params
+    assert (a.truncated, a.dropped, a.lost_before, a.lost_after, a.lost_messages) == \
+        (b.truncated, b.dropped, b.lost_before, b.lost_after, b.lost_messages)
+
+
+@pytest.mark.parametrize("compression", [None, "lz4", ""])
+@pytest.mark.parametrize("flush", [False, True], ids=["bulk", "flushed"])
+def test_block_layout_reads_as_the_per_sample_one(tmp_path, monkeypatch, compression, flush):
+    """Bit-exact: every field, truth, poses, metadata, counts; the planned path, the general
+    path and the mcap library's reader agree; the planned path reads imucal's block layout."""
+    per_sample, blocks, (raw, counter, dev, log, q, omega) = write_both(
+        tmp_path, 30_001, compression=compression, flush=flush, piece=1000 if flush else 7777)
+    from imucal.session import reader as rd
+
+    taken = []
+    planned = rd._Reader.process_planned
+    monkeypatch.setattr(rd._Reader, "process_planned",
+                        lambda self, *a: taken.append(planned(self, *a)) or taken[-1])
+    (fast, fast_warn), (general, general_warn) = _read_both(blocks, monkeypatch)
+    assert taken == [True] and not fast_warn and not general_warn
+    assert_same_session(fast, general)
+    assert not fast.truncated and np.array_equal(fast.raw, raw)
+    assert np.array_equal(fast.log_time_ns, log) and np.array_equal(fast.truth.q, q)
+    same_data(fast, read_session(per_sample))
+    slow = read_session_reference(blocks)
+    assert np.array_equal(slow["raw"], raw) and np.array_equal(slow["counter"], counter)
+    assert np.array_equal(slow["device_time_us"], dev) and np.array_equal(slow["log_time"], log)
+    assert fast.compression == ("zstd" if compression is None else compression)
+    sample = next(c for c in fast.channels if c["topic"] == ss.SAMPLE_BLOCK_TOPIC)
+    assert sample["samples"] == 30_001 and sample["schema"] == ss.SAMPLE_BLOCK_SCHEMA
+
+
+def test_every_block_message_decodes_with_other_readers(tmp_path):
+    """The mcap library (with mcap_ros2) and rosbags (ROS 2's Python reader) decode every
+    message from its ros2msg schema: odd and even sample counts (CDR padding between the int16
+    arrays), the MCAP log time being the first sample's and the sequence its index."""
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    _, blocks, (raw, counter, dev, log, q, omega) = write_both(tmp_path, 9_999, piece=777,
+                                                               chunk_samples=2049, ros_imu=True)
+    got = {ss.SAMPLE_BLOCK_TOPIC: 0, ss.TRUTH_BLOCK_TOPIC: 0, ss.ROS_IMU_TOPIC: 0}
+    with open(blocks, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _sch, ch, message, m in reader.iter_decoded_messages():
+            i = got.get(ch.topic)
+            if ch.topic == ss.SAMPLE_BLOCK_TOPIC:
+                k = len(m.counter)
+                assert message.log_time == log[i] and message.sequence == i
+                cols = [m.accel_x, m.accel_y, m.accel_z, m.temperature, m.gyro_x, m.gyro_y,
+                        m.gyro_z]
+                assert np.array_equal(np.array(cols, np.int16).T, raw[i : i + k])
+                assert np.array_equal(np.array(m.counter, np.uint32), counter[i : i + k])
+                assert np.array_equal(np.array(m.device_time_us, np.uint64), dev[i : i + k])
+                assert np.array_equal(np.array(m.log_time_ns, np.uint64), log[i : i + k])
+            elif ch.topic == ss.TRUTH_BLOCK_TOPIC:
+                k = len(m.counter)
+                assert np.array_equal(np.array([m.qw, m.qx, m.qy, m.qz]).T, q[i : i + k])
+                assert np.array_equal(np.array([m.wx, m.wy, m.wz]).T, omega[i : i + k])
+            elif ch.topic == ss.ROS_IMU_TOPIC:
+                k = 1  # /imu/data stays one standard message per sample
+            else:
+                continue
+            got[ch.topic] = i + k
+    assert got == {ss.SAMPLE_BLOCK_TOPIC: 9_999, ss.TRUTH_BLOCK_TOPIC: 9_999,
+                   ss.ROS_IMU_TOPIC: 9_999}
+    counts = {}
+    with AnyReader([blocks]) as reader:
+        for conn, _t, data in reader.messages():
+            m = reader.deserialize(data, conn.msgtype)
+            if conn.topic == ss.SAMPLE_BLOCK_TOPIC:
+                i = counts.get(conn.topic, 0)
+                assert np.array_equal(m.gyro_z, raw[i : i + len(m.counter), 6])
+                assert np.array_equal(m.log_time_ns, log[i : i + len(m.counter)])
+                counts[conn.topic] = i + len(m.counter)
+    assert counts == {ss.SAMPLE_BLOCK_TOPIC: 9_999}
+
+
+def test_block_chunks_follow_the_one_second_rule(tmp_path):
+    """One block message per chunk, about a second at the nominal rate (at least 2048
+    samples), zstd by default: what a flipped bit can cost (docs/session-format.md)."""
+    for rate, want in ((1000.0, 2048), (4000.0, 4000), (100.0, 2048)):
+        raw, counter, dev, log = random_samples(10_000, seed=5)
+        path = tmp_path / f"r{int(rate)}.mcap"
+        with SessionWriter(path, SensorConfig(rate_hz=rate), layout="blocks") as w:
+            w.write_samples(raw, counter, dev, log)
+        sizes = []
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+            assert summary is not None
+            for ci in summary.chunk_indexes:
+                assert ci.compression == "zstd"
+                assert len(ci.message_index_offsets) == 1
+            for _s, _c, message in make_reader(open(path, "rb")).iter_messages():
+                n = ss.block_samples(ss.SAMPLE_BLOCK_FIELDS, len(message.data))
+                sizes.append(n)
+        assert sizes[:-1] == [want] * (len(sizes) - 1) and sum(sizes) == 10_000
+
+
+def test_write_session_converts_a_session_between_layouts(tmp_path, flight_session):
+    """A simulated flight rewritten in either layout reads back the same session."""
+    s = read_session(flight_session)
+    for layout in ("blocks", "samples"):
+        out = tmp_path / f"{layout}.mcap"
+        write_session(out, s, layout=layout)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            same_data(read_session(out), s)
+    assert (tmp_path / "blocks.mcap").stat().st_size < 0.5 * (tmp_path / "samples.mcap").stat().st_size
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 2047, 2048, 2049])
+def test_block_payload_sizes_name_their_sample_count(n):
+    """A block's size gives its sample count (how the reader plans a chunk's rows before
+    decompressing it), and decoding inverts encoding."""
+    rng = np.random.default_rng(n)
+    cols = {name: rng.integers(0, 1000, n).astype(dt) for name, dt in ss.SAMPLE_BLOCK_FIELDS}
+    payload = ss.encode_block(ss.SAMPLE_BLOCK_FIELDS, cols)
+    assert ss.block_samples(ss.SAMPLE_BLOCK_FIELDS, len(payload)) == n
+    back = ss.decode_block(ss.SAMPLE_BLOCK_FIELDS, payload)
+    assert back is not None and all(np.array_equal(back[k], v) for k, v in cols.items())
+    assert ss.decode_block(ss.SAMPLE_BLOCK_FIELDS, payload[:-2]) is None
