@@ -657,7 +657,9 @@ def test_rest_update_is_worth_the_noise_it_measures(seed):
     expected = (v * 8e-4 ** 2 / fs) ** 0.25  # σ of P = √(V·S), S = σ²·dt for white noise
     sig = []
     for g in (bias + white, bias + white + tone):
-        b0, s0 = still_start(g, a, fs, 1.0)
+        st = still_start(g, a, fs, 1.0)
+        assert st is not None
+        b0, s0 = st.bias_rad_s, st.sigma_rad_s
         r = run_quaternion_filter(g, a, t, np.array([1.0, 0, 0, 0]), b0=b0, b0_sigma=s0,
                                   temp=np.full(n, 30.0))
         assert r.rest[t > 2.0].all()
@@ -683,7 +685,9 @@ def test_still_start_before_take_off_teaches_the_bias(tmp_path):
         d, truth = calibrated_with_truth(p)
         k = int(np.searchsorted(d.t, 4.9))
         assert np.abs(d.truth_omega[:k + 1]).max() < 1e-6  # still until then
-        b0, s0 = still_start(d.gyro, d.accel, d.rate_hz, 1.0)
+        st = still_start(d.gyro, d.accel, d.rate_hz, 1.0)
+        assert st is not None
+        b0, s0 = st.bias_rad_s, st.sigma_rad_s
         r = fuse(d, fuse_settings("quaternion"))
         e = r.bias[k] - truth[k]
         assert np.all(r.bias_sigma[k] < s0), (seed, r.bias_sigma[k], s0)

@@ -187,3 +187,41 @@ def test_no_preflight_bias_warning_on_stderr_and_in_json(flight, tmp_path):
     assert said[0] in r.stderr, r.stderr
     r = run_here("fuse", str(p), "--method", "smoother", "--json")
     assert not any("pre-flight" in w for w in json.loads(r.stdout)["warnings"])
+
+
+def test_still_start_reads_only_its_rows(flight):
+    """still_start of the first still_start_reads(N) rows is still_start of all N (the
+    smoother's backward pass makes only those rows of its reversed gyro): on the shipped
+    flight (still start: the first second's mean and σ), the flight reversed (ends in
+    motion) and the flight without its still start, each repeated four times (longer than the
+    first rest's 60 s search, so that the rows read are fewer than all)."""
+    from imucal.algo.attitude.offline_bias import (
+        alignment_sigma,
+        still_start,
+        still_start_reads,
+        still_window_rows,
+    )
+
+    fs = flight.rate_hz
+    cut = _cut(flight, 2048)
+    cases = [(np.concatenate([g] * 4), np.concatenate([a] * 4))  # longer than the search
+             for g, a in ((flight.gyro, flight.accel), (flight.gyro[::-1], flight.accel[::-1]),
+                          (cut.gyro, cut.accel))]
+    found = []
+    for g, a in cases:
+        whole = still_start(g, a, fs)
+        m = still_start_reads(len(g), fs)
+        assert m < len(g)
+        part = still_start(g[:m], a[:m], fs)
+        assert (whole is None) == (part is None)
+        if whole is not None and part is not None:
+            assert (whole.rows, whole.window_rows) == (part.rows, part.window_rows)
+            assert np.array_equal(whole.bias_rad_s, part.bias_rad_s)
+            assert np.array_equal(whole.sigma_rad_s, part.sigma_rad_s)
+        found.append(whole)
+    start = found[0]
+    assert start is not None and found[1] is None and found[2] is None
+    n = still_window_rows(fs)
+    assert start.rows == start.window_rows == n == round(fs)
+    assert np.array_equal(start.bias_rad_s, flight.gyro[:n].mean(axis=0))
+    assert np.array_equal(start.sigma_rad_s, alignment_sigma(flight.gyro[:n], fs))

@@ -428,12 +428,14 @@ def _two_passes_whole(gyro, accel, t, rate_hz, s, temp):
     from imucal.algo.attitude.smoother import _reverse
     from imucal.algo.attitude.tilt import initial_attitude
 
-    b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
+    st = still_start(gyro, accel, rate_hz)
+    b0, s0 = (None, None) if st is None else (st.bias_rad_s, st.sigma_rad_s)
     fwd = run_quaternion_filter(gyro, accel, t, initial_attitude(accel, rate_hz), s.bias, b0,
                                 s0, temp=temp)
     gr, tr = _reverse(gyro, t)
     ar = accel[::-1]
-    b1, s1 = still_start(gr, ar, rate_hz) or (None, None)
+    st = still_start(gr, ar, rate_hz)
+    b1, s1 = (None, None) if st is None else (st.bias_rad_s, st.sigma_rad_s)
     bwd = run_quaternion_filter(gr, ar, tr, initial_attitude(ar, rate_hz), s.bias, b1, s1,
                                 temp=None if temp is None else np.asarray(temp)[::-1])
     turns = turn_mask(fwd.turning, t, s.bias) | turn_mask(bwd.turning, tr, s.bias)[::-1]

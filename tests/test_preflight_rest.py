@@ -130,7 +130,7 @@ def test_a_still_start_with_slow_noise_is_a_still_start(tmp_path, scenario, seed
     assert start is not None
     rest = first_rest(d.gyro, d.accel, d.t, d.rate_hz, strict=True)
     assert rest is not None and rest[0] == 0
-    b, sigma = start
+    b = start.bias_rad_s
     err = np.degrees(np.abs(b - truth[:rest[1]].mean(axis=0)))
     assert err.max() < MAX_ERR_DPS, err
     r = fuse(d, fuse_settings("quaternion"))

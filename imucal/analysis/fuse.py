@@ -24,7 +24,6 @@ from imucal.algo.attitude.complementary import (
 )
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
 from imucal.algo.attitude.offline_bias import (
-    alignment_sigma,
     first_rest,
     initial_bias,
     rest_from_steady,
@@ -32,7 +31,6 @@ from imucal.algo.attitude.offline_bias import (
     steady_samples,
     steady_samples_numpy,
     still_start,
-    still_start_rows,
 )
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
@@ -364,11 +362,11 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
         rest_sigma = np.zeros(3)
         b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
         g_in = g if b_rest is None else g - b_rest
-        rows = still_start_rows(g_in, a, fs, 1.0)
-        b0, b0_sigma = (None, None) if rows is None else \
-            (g_in[:rows].mean(axis=0), alignment_sigma(g_in[:rows], fs))
-        if rows is not None:  # (still_start's; its first rest when longer than the second)
-            span = "1 s" if rows == max(2, int(round(fs))) else f"{t[rows - 1] - t[0]:.1f} s"
+        start = still_start(g_in, a, fs, 1.0)
+        b0, b0_sigma = (None, None) if start is None else (start.bias_rad_s, start.sigma_rad_s)
+        if start is not None:  # its first rest when longer than the second
+            rows = start.rows
+            span = "1 s" if rows == start.window_rows else f"{t[rows - 1] - t[0]:.1f} s"
             notes.append(f"initial alignment over the first {span} (still)")
         # started still, it learns the gravity there itself
         qs = QuaternionFilterSettings(tau_s=s.tau_s, gravity_mps2=mpu6050.G0 if b_rest is None

@@ -91,7 +91,8 @@ class LiveAttitude:
                     self.settings, np.arange(3) / self.rate_hz, temperature=True).as_array()
             q0 = np.asarray(initial_attitude(accel, self.rate_hz), float)
             start = still_start(gyro, accel, self.rate_hz, self.align_s)
-            b0, b0_sigma = (np.zeros(3), None) if start is None else start
+            b0, b0_sigma = (np.zeros(3), None) if start is None else \
+                (start.bias_rad_s, start.sigma_rad_s)
             _init_state(gyro[0], start_accel(accel, t), self.coef, q0, np.asarray(b0, float),
                         initial_variance(self.settings, b0_sigma), b0_sigma is not None,
                         self.state)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -416,26 +417,55 @@ def alignment_sigma(gyro: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.sqrt(gyro.var(axis=0) / n_eff + math.radians(0.01) ** 2)
 
 
+@dataclass(frozen=True)
+class StillStart:
+    """:func:`still_start`'s initial alignment, as a real-time INS does it: the starting bias
+    and its 1σ, and the first rows they are the mean of."""
+
+    bias_rad_s: np.ndarray
+    """The mean gyro reading of the first :attr:`rows` (3, rad/s)."""
+    sigma_rad_s: np.ndarray
+    """Its 1σ as a bias (3, rad/s; :func:`alignment_sigma`)."""
+    rows: int
+    """How many first rows were averaged: :attr:`window_rows`, or the first rest's when the
+    window alone did not pass but that rest starts at 0 and covers it."""
+    window_rows: int
+    """The rows of the first ``seconds`` (:func:`still_window_rows`); ``rows`` equals it when
+    those alone were still."""
+
+
+def still_window_rows(rate_hz: float, seconds: float = 1.0) -> int:
+    """The rows of the first ``seconds`` that :func:`still_start` tests (at least 2)."""
+    return max(2, int(round(seconds * rate_hz)))
+
+
+def still_start_reads(n: int, rate_hz: float, seconds: float = 1.0) -> int:
+    """How many first rows of an ``n``-row recording :func:`still_start` reads (its window
+    and one more, for its length test, and the first rest's search, :func:`search_rows`, and
+    one more): given only those, it finds what it finds in all ``n``."""
+    return min(n, max(still_window_rows(rate_hz, seconds) + 1, search_rows(n, rate_hz) + 1))
+
+
 def still_start(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
-                seconds: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
-    """Initial alignment, as a real-time INS does it: when the recording starts still
-    (:func:`still_start_rows`), the mean gyro reading of those rows and its 1σ (rad/s) as the
-    starting bias; else None."""
-    rows = still_start_rows(gyro, accel, rate_hz, seconds)
-    if rows is None:
-        return None
-    return gyro[:rows].mean(axis=0), alignment_sigma(gyro[:rows], rate_hz)
-
-
-def still_start_rows(gyro: np.ndarray, accel: np.ndarray, rate_hz: float,
-                     seconds: float = 1.0) -> int | None:
-    """How many first rows :func:`still_start` averages: the first ``seconds`` when they are
-    still (a rest as :func:`first_rest` ``strict`` has it: :func:`rest_mask` and
-    :func:`steady_part`); when they alone do not pass but the first strict rest starts at 0
-    and covers them, that rest's; else None."""
-    n = max(2, int(round(seconds * rate_hz)))
+                seconds: float = 1.0) -> StillStart | None:
+    """Initial alignment, as a real-time INS does it: when the recording starts still, the
+    mean gyro reading of its first rows and its 1σ as the starting bias; else None. Still
+    are the first ``seconds`` when they are a rest as :func:`first_rest` ``strict`` has it
+    (:func:`rest_mask` and :func:`steady_part`); when they alone do not pass but the first
+    strict rest starts at 0 and covers them, that rest's rows are averaged."""
+    n = still_window_rows(rate_hz, seconds)
     if len(gyro) <= n:
         return None
+    rows = _still_rows(gyro, accel, rate_hz, seconds, n)
+    if rows is None:
+        return None
+    return StillStart(gyro[:rows].mean(axis=0), alignment_sigma(gyro[:rows], rate_hz), rows, n)
+
+
+def _still_rows(gyro: np.ndarray, accel: np.ndarray, rate_hz: float, seconds: float, n: int
+                ) -> int | None:
+    """:attr:`StillStart.rows` (``n``: the window's rows, fewer than the recording's), or
+    None when the recording does not start still."""
     # still as a rest is (first_rest strict): a slow turn ramping through the first second
     # passes rest_mask, and its mean rate started the bias (8 deg/s falling to 0 over 3 s:
     # the quaternion filter's bias 117 mrad/s off, its yaw 363° off in 60 s)

@@ -49,7 +49,7 @@ from imucal.algo.attitude.drift_smoother import (
     drift_trajectory,
 )
 from imucal.algo.attitude.gyro_integration import strapdown, strapdown_blocks
-from imucal.algo.attitude.offline_bias import search_rows, still_start
+from imucal.algo.attitude.offline_bias import StillStart, still_start, still_start_reads
 from imucal.algo.attitude.quaternion_filter import (
     QuaternionFilterSettings,
     filter_blocks,
@@ -156,12 +156,10 @@ BiasSource = BiasTrajectory | _BiasArrays
 
 
 def _still_start_reversed(gyro: np.ndarray, accel: np.ndarray, rate_hz: float
-                          ) -> tuple[np.ndarray, np.ndarray] | None:
+                          ) -> StillStart | None:
     """:func:`still_start` of :func:`_reverse`'s gyro and the reversed accelerometer, from the
-    rows it looks at only: its first second, and the first rest's search (:func:`search_rows`
-    of 60 s) when that second alone does not pass."""
-    m = min(len(gyro), max(max(2, int(round(rate_hz))) + 1,  # (still_start's n, and one more)
-                           search_rows(len(gyro), rate_hz) + 1))
+    rows it reads only (:func:`still_start_reads`)."""
+    m = still_start_reads(len(gyro), rate_hz)
     if m < len(gyro):
         return still_start(_reversed_rows(gyro)(0, m), accel[::-1], rate_hz)
     return still_start(_reverse(gyro, np.zeros(len(gyro)))[0], accel[::-1], rate_hz)
@@ -234,7 +232,8 @@ def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: flo
     if n < 3:
         return (np.zeros((n, 3)), np.full((n, 3), np.inf), np.zeros(n, bool),
                 np.zeros(n, bool), None)
-    b0, s0 = still_start(gyro, accel, rate_hz) or (None, None)
+    st = still_start(gyro, accel, rate_hz)
+    b0, s0 = (None, None) if st is None else (st.bias_rad_s, st.sigma_rad_s)
     combine = combine or b0 is None
     f_bias = wf = None
     if combine:
@@ -251,7 +250,8 @@ def _two_passes(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: flo
         np.multiply(wf, f_bias, out=f_bias)
     tr = np.ascontiguousarray((t[-1] - t)[::-1])
     ar = accel[::-1]
-    b1, s1 = _still_start_reversed(gyro, accel, rate_hz) or (None, None)
+    st = _still_start_reversed(gyro, accel, rate_hz)
+    b1, s1 = (None, None) if st is None else (st.bias_rad_s, st.sigma_rad_s)
     b_rest, b_turn = np.empty(n, bool), np.empty(n, bool)
     last: tuple[np.ndarray, np.ndarray] | None = None
     # the backward pass's bias at reversed sample j belongs to the step that ends at k = N−1−j,
