@@ -12,7 +12,7 @@ import numpy as np
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import ImuData, from_session
-from imucal.io.load import check_options_apply, is_session_file, load_imu
+from imucal.io.load import SESSION_TOPICS, check_options_apply, is_session_file, load_imu
 from imucal.io.output import check_input_file
 from imucal.logs import log_kind
 from imucal.logs.common import SourceSelection
@@ -29,7 +29,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
     path = Path(path)
     check_input_file(path)  # before any sniffing: a FIFO would block it
     if log_kind(path) is not None or (selection is not None and selection.topic not in
-                                      (None, "/imu/raw")):
+                                      SESSION_TOPICS):
         data = load_imu(path, units, selection)
         size = (sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) if path.is_dir()
                 else path.stat().st_size)
@@ -88,6 +88,7 @@ def _session_info(path: Path, session: Session) -> dict:
         "format": "imucal session (MCAP)",
         "file_bytes": session.file_bytes,
         "compression": session.compression,
+        "layout": session.layout,
         "truncated": session.truncated,
         "recovered_bytes": session.recovered_bytes,
         "truncation": truncation_reason(session),

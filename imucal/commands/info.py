@@ -98,8 +98,10 @@ def info_cmd(
             ("host / start", f"{cfg['host'] or '-'} / {cfg['start_time'] or '-'}"),
         ]
     if info["channels"]:
-        rows.append(("channels", ", ".join(f"{c['topic']} ({c['messages']})"
-                                           for c in info["channels"])))
+        rows.append(("channels", ", ".join(
+            f"{c['topic']} ({c['messages']:,} messages, {c['samples']:,} samples)"
+            if "samples" in c else f"{c['topic']} ({c['messages']})"
+            for c in info["channels"])))
     rows.append(("ground truth", "yes" if info["has_truth"] else "no"))
     rows.append(("pose annotations", str(info["poses"])))
     imported = info.get("imported")
@@ -122,8 +124,9 @@ def info_cmd(
         rows += [("note", n) for n in log["notes"]]
     if info["format"].startswith("imucal"):
         state = "truncated" if info["truncated"] else "complete"
-        rows.append(("file", f"{info['file_bytes']:,} bytes, {info['compression'] or 'no'} "
-                     f"compression, {state}"))
+        layout = " (block layout)" if info.get("layout") == "blocks" else ""
+        rows.append(("file", f"{info['file_bytes']:,} bytes{layout}, "
+                     f"{info['compression'] or 'no'} compression, {state}"))
         repaired = info.get("repaired")
         if repaired:
             rows.append(("repaired", f"from {repaired.get('file', '?')}: "

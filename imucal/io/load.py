@@ -92,6 +92,10 @@ def input_kind(path: str | Path, selection: SourceSelection | None = None) -> st
     return _input_kind(Path(path), selection or DEFAULT_SELECTION)
 
 
+SESSION_TOPICS = (None, ss.SAMPLE_TOPIC, ss.SAMPLE_BLOCK_TOPIC)
+"""``--topic`` values that name a session's own samples (either layout) or none."""
+
+
 def _input_kind(path: Path, sel: SourceSelection) -> str:
     """"session", "csv" or the flight log's kind (imucal.logs.log_kind), refusing what none of
     them reads."""
@@ -101,7 +105,7 @@ def _input_kind(path: Path, sel: SourceSelection) -> str:
         raise ImucalError(f"{path}: no such file")
     check_input_file(path)  # a FIFO would block every reader below, /dev/zero never end
     kind = log_kind(path)
-    if kind is None and sel.topic not in (None, ss.SAMPLE_TOPIC) and is_session_file(path):
+    if kind is None and sel.topic not in SESSION_TOPICS and is_session_file(path):
         kind = "rosbag"  # e.g. --topic /imu/data of a session: read as ROS tools read it
     if kind is not None:
         return kind

@@ -121,6 +121,9 @@ class Session:
     recovered_bytes: int = 0
     file_bytes: int = 0
     compression: str = ""
+    layout: str = "samples"
+    """How the samples are stored: "samples" (a message per sample, /imu/raw) or "blocks"
+    (a message per chunk holding each field as an array, /imu/raw_block)."""
     lost_before: int = 0
     """Samples known to be missing before the first one (a damaged first chunk, or what a
     repair left out there): the counter cannot show them."""

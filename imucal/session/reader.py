@@ -1058,7 +1058,8 @@ class _Reader:
         for i, c in enumerate(plan):  # chunks of other channels: nothing of a fixed one inside
             if c.cid is None and isinstance(results[i], bytes):
                 items = parse_chunk_records(results[i], specs)
-                if items is None or any(cid is not None for cid, _ in items):
+                if items is None or any(cid is not None or _channel_of(v) in self.blocks
+                                        for cid, v in items):
                     return False
                 others[i] = items
         kept: dict[int, list[tuple[int, int]]] = {cid: [] for cid in total}
@@ -1419,6 +1420,11 @@ def parse_chunk_records(data: bytes, specs: ChannelSpecs, reader: _Reader | None
     return items
 
 
+def _channel_of(record) -> int:
+    """The channel id of a whole Message record."""
+    return int(struct.unpack_from("<H", record, _HEAD)[0])
+
+
 def _open_file(path: Path) -> tuple[mr.PreadFile, bool]:
     """The file, and whether its opening magic is damaged (the closing magic names it MCAP)."""
     if not path.exists():
@@ -1670,6 +1676,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         recovered_bytes=r.recovered if r.truncated else size,
         file_bytes=size,
         compression=",".join(sorted(r.compressions)),
+        layout="blocks" if sample_ids[0] in r.blocks else "samples",
         lost_before=lost_before,
         lost_after=lost_after,
         lost_messages=lost_messages,
