@@ -671,6 +671,22 @@ def _ferraris_like(seed: int, rate: float = 200.0):
 
 
 
+def test_turn_angle_is_the_rotation_about_up():
+    """turn_angle_rad (closed_turns' raw angle and gyro.closed_turns' angle_deg): a sin² rate
+    profile turning 360° about a tilted up, plus a rate across it, integrates to 2π about up
+    (the trapezoid's error at 200 Hz is below 1e-6 rad), signed by the right-hand rule."""
+    from imucal.algo.gyro_calibration import turn_angle_rad
+
+    up = np.array([0.3, -0.2, 0.9])
+    u = up / np.linalg.norm(up)
+    across = np.cross(u, [1.0, 0.0, 0.0])
+    t = np.arange(401) / 200.0
+    w = 2 * np.pi * np.sin(np.pi * t / 2.0) ** 2  # ∫ over 2 s = 2π
+    rates = w[:, None] * u + 0.3 * np.cos(t)[:, None] * across
+    assert turn_angle_rad(rates, t, 5.0 * up) == pytest.approx(2 * np.pi, abs=1e-6)
+    assert turn_angle_rad(rates, t, -up) == pytest.approx(-2 * np.pi, abs=1e-6)
+
+
 def test_closed_turns_are_found_and_fitted_against_truth():
     """Simulated truth (a Ferraris-like gyro session with known M): the three full turns are
     found — and no other move — and the fit with them recovers M within 3.5σ on every entry;

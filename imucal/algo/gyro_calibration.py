@@ -269,14 +269,21 @@ def closed_turns(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
         cos = float(u0 @ u1 / (np.linalg.norm(u0) * np.linalg.norm(u1)))
         if cos < math.cos(math.radians(CLOSED_TURN_MAX_TILT_DEG)) or b - a < 2:
             continue
-        w = (np.asarray(gyro[a:b + 1], float) - bias) @ (u0 / np.linalg.norm(u0))
-        tt = np.asarray(t[a:b + 1], float)
-        turned = abs(math.degrees(float(np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(tt)))))
+        turned = abs(math.degrees(turn_angle_rad(np.asarray(gyro[a:b + 1], float) - bias,
+                                                 np.asarray(t[a:b + 1], float), u0)))
         n = round(turned / 360.0)
         if turned >= CLOSED_TURN_MIN_DEG and n >= 1 \
                 and abs(turned - 360.0 * n) <= CLOSED_TURN_TOLERANCE * 360.0 * n:
             k[i] = n
     return k
+
+
+def turn_angle_rad(rates: np.ndarray, t: np.ndarray, up: np.ndarray) -> float:
+    """The angle (rad) that ``rates`` (N×3, rad/s, bias removed) turn about ``up`` over the
+    times ``t`` (N, s): the trapezoid of their component along ``up``, signed by the
+    right-hand rule about it."""
+    w = rates @ (up / np.linalg.norm(up))
+    return float(np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)))
 
 
 @dataclass
@@ -301,11 +308,15 @@ def _predict(m: np.ndarray, unbiased: np.ndarray, t: np.ndarray, starts, ends,
     return quat.rotate_inverse(_integrate(m, unbiased, t, starts, ends), up0)
 
 
+def apply_matrix(m: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """x @ m.T for N×3 x, M applied column by column (elementwise): a BLAS call swings from
+    0.4 to 48 ms per residual evaluation of a few thousand rows, and by 100× on millions of
+    rows, on a busy two-core machine."""
+    return x[:, 0:1] * m[:, 0] + x[:, 1:2] * m[:, 1] + x[:, 2:3] * m[:, 2]
+
+
 def _integrate(m: np.ndarray, unbiased: np.ndarray, t: np.ndarray, starts, ends) -> np.ndarray:
-    # M applied column by column (elementwise): a BLAS call per residual evaluation swings
-    # from 0.4 to 48 ms on a busy two-core machine for a few thousand rows
-    rates = unbiased[:, 0:1] * m[:, 0] + unbiased[:, 1:2] * m[:, 1] + unbiased[:, 2:3] * m[:, 2]
-    return integrate_segments(rates, t, starts, ends)
+    return integrate_segments(apply_matrix(m, unbiased), t, starts, ends)
 
 
 def _closure(q: np.ndarray, up0: np.ndarray) -> np.ndarray:
@@ -352,21 +363,24 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
     up1 = np.asarray(up1, float)
     n_moves = len(transitions)
 
+    sel = np.zeros(n_moves, bool) if turns is None else np.asarray(turns) > 0
+    cs, ce, cu = starts[sel], ends[sel], up0[sel]
+
     def resid_up(p):
         return (_predict(p.reshape(3, 3), unbiased, t, starts, ends, up0) - up1).ravel()
+
+    def clos(q):  # each closed turn's closure at k·360°, rad
+        return _closure(_integrate(q.reshape(3, 3), unbiased, t, cs, ce), cu)
 
     p, r, h, rms0 = _gauss_newton(resid_up, np.eye(3).ravel(), max_iter)
     dof = max(2 * n_moves - 9, 1)
     closure = closure_sigma = None
-    sel = np.zeros(n_moves, bool) if turns is None else np.asarray(turns) > 0
     if sel.any():
         s_up = math.sqrt(float(r @ r) / dof)
         weight = s_up / turn_closure_rad
-        cs, ce, cu = starts[sel], ends[sel], up0[sel]
 
         def resid(q):
-            qq = _integrate(q.reshape(3, 3), unbiased, t, cs, ce)
-            return np.concatenate([resid_up(q), weight * _closure(qq, cu)])
+            return np.concatenate([resid_up(q), weight * clos(q)])
 
         p, r, h, _ = _gauss_newton(resid, p, max_iter)
         dof = max(2 * n_moves + int(sel.sum()) - 9, 1)
@@ -377,18 +391,9 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
         cov = None
         sigma = np.full(9, np.nan)
     if sel.any():
-        cs, ce, cu = starts[sel], ends[sel], up0[sel]
-
-        def clos(q):
-            return _closure(_integrate(q.reshape(3, 3), unbiased, t, cs, ce), cu)
-
         closure = clos(p)
         if cov is not None:
-            jc = np.empty((len(closure), 9))
-            for k in range(9):
-                e = np.zeros(9)
-                e[k] = 1e-6
-                jc[:, k] = (clos(p + e) - clos(p - e)) / 2e-6
+            jc = _jacobian(clos, p, len(closure))
             closure_sigma = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", jc, cov, jc), 0, None))
         r = r[:3 * n_moves]
     return GyroRotationFit(p.reshape(3, 3), sigma, float(np.sqrt(np.mean(r * r))), rms0,
@@ -403,11 +408,7 @@ def _gauss_newton(resid, p: np.ndarray, max_iter: int):
     lam = 1e-6
     h = np.eye(len(p))
     for _ in range(max_iter):
-        jac = np.empty((len(r), len(p)))
-        for k in range(len(p)):
-            e = np.zeros(len(p))
-            e[k] = 1e-6
-            jac[:, k] = (resid(p + e) - resid(p - e)) / 2e-6
+        jac = _jacobian(resid, p, len(r))
         h = jac.T @ jac
         step = np.linalg.solve(h + lam * np.diag(np.diag(h)), -jac.T @ r)
         r_new = resid(p + step)
@@ -421,3 +422,13 @@ def _gauss_newton(resid, p: np.ndarray, max_iter: int):
             if lam > 1e6:
                 break
     return p, r, h, rms0
+
+
+def _jacobian(f, p: np.ndarray, rows: int) -> np.ndarray:
+    """The central-difference Jacobian (``rows`` × len(p)) of ``f`` at ``p``, steps of 1e-6."""
+    jac = np.empty((rows, len(p)))
+    for k in range(len(p)):
+        e = np.zeros(len(p))
+        e[k] = 1e-6
+        jac[:, k] = (f(p + e) - f(p - e)) / 2e-6
+    return jac

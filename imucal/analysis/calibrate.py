@@ -21,9 +21,11 @@ from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
 from imucal.algo.gyro_calibration import (
     GSensitivity,
+    apply_matrix,
     closed_turns,
     fit_gyro_rotations,
     gyro_bias,
+    turn_angle_rad,
 )
 from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION as DEFAULT_CALIBRATION
 from imucal.analysis.calibrate_settings import DEFAULT_WINDOW_S
@@ -237,7 +239,7 @@ def _residual_norms(data: ImuData, ivs: list[StillInterval], g: float,
     for iv in ivs:
         x = data.accel[iv.start:iv.stop]
         if bias is not None and matrix is not None:
-            x = _apply(matrix, x - bias)
+            x = apply_matrix(matrix, x - bias)
         out[k:k + len(x)] = _norms(x)
         k += len(x)
     out -= g
@@ -401,9 +403,9 @@ def _closed_turn_json(data: ImuData, bias: np.ndarray, m: np.ndarray, move: tupl
     the turn (signed, the right-hand rule about up) and how far it is from the k·360° turned
     (negative: short), with the 1σ of that figure that M's uncertainty gives."""
     a, b = move
-    rate = _apply(m, np.asarray(data.gyro[a:b + 1], float) - bias) @ (up / np.linalg.norm(up))
-    tt = np.asarray(data.t[a:b + 1], float)
-    angle = math.degrees(float(np.sum(0.5 * (rate[1:] + rate[:-1]) * np.diff(tt))))
+    angle = math.degrees(turn_angle_rad(apply_matrix(m, np.asarray(data.gyro[a:b + 1], float)
+                                                     - bias), np.asarray(data.t[a:b + 1], float),
+                                        up))
     sign = 1.0 if angle >= 0 else -1.0
     return {"start": int(a), "end": int(b), "turns": turns, "up": [float(x) for x in up],
             "angle_deg": angle, "closure_deg": sign * math.degrees(closure_rad),
@@ -606,12 +608,6 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
         reference_temperature_c=t_ref, gyro_reason=gyro["reason"],
         gyro_g_sensitivity=gb.g_sensitivity, gyro_closed_turns=gyro.get("closed_turns"),
     )
-
-
-def _apply(m: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """x @ m.T for N×3 x, elementwise (a BLAS call on millions of rows swings by 100× on a busy
-    two-core machine)."""
-    return x[:, 0:1] * m[:, 0] + x[:, 1:2] * m[:, 1] + x[:, 2:3] * m[:, 2]
 
 
 def _norms(x: np.ndarray) -> np.ndarray:
