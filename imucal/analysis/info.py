@@ -65,11 +65,14 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         data = load_imu(path, units, selection)
         # a CSV cut short while being written (its last row dropped): said as a flight log's
         # damage is (docs/conventions.md §3.7), its warning also in "warnings"
-        cut = list(data.load_warnings)
+        # (and a temperature outside the chip's operating range: a warning, no truncation)
+        from imucal.io.imu_csv import truncation_warnings
+
+        cut = truncation_warnings(data.load_warnings)
         info = {"file": str(path), "format": "contract CSV", "file_bytes": path.stat().st_size,
                 "truncated": bool(cut), "truncation": "; ".join(cut), "config": None,
                 "channels": [], "has_truth": False, "poses": 0, "lost_messages": {},
-                "warnings": cut}
+                "warnings": list(data.load_warnings)}
     _add_data(info, data)
     return info
 

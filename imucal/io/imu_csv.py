@@ -162,6 +162,17 @@ TAIL_BYTES = 1 << 16
 row of samples)."""
 
 
+CUT_SHORT = "the file ends inside a line"
+"""The words of :func:`_cut_last_line`'s warning, by which :func:`truncation_warnings` tells
+it from a CSV's other load warnings (a temperature outside the operating range)."""
+
+
+def truncation_warnings(warnings: list[str]) -> list[str]:
+    """Of a CSV's load warnings, the one saying the file was cut short (``imucal info``'s
+    ``truncated``, docs/conventions.md §3.7), as a list (empty or one)."""
+    return [w for w in warnings if CUT_SHORT in w]
+
+
 def _cut_last_line(path: Path) -> str | None:
     """A warning when the file's last line has no newline and holds a row (not blank, not a
     comment): a file cut while being written (a logger killed, a copy interrupted) ends
@@ -177,7 +188,7 @@ def _cut_last_line(path: Path) -> str | None:
     if not last.split("#", 1)[0].strip():
         return None
     shown = last if len(last) <= 60 else last[:57] + "…"
-    return (f"{path.name}: the file ends inside a line (no newline after {shown!r}): cut short "
+    return (f"{path.name}: {CUT_SHORT} (no newline after {shown!r}): cut short "
             "while being written? That last row was dropped; if it is whole, end the file with "
             "a newline")
 
@@ -339,12 +350,70 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
         gyro *= _FRD_SIGNS
     has_temp = "temp" in cols and df[cols["temp"]].notna().any()  # an empty column: no temp
     temp = _numeric(df, cols, "temp", path) if has_temp else None
+    warned = [cut] if cut else []
+    if temp is not None:
+        hot = check_temperature(temp, path)
+        if hot:
+            warned.append(hot)
     gaps, rate = gaps_from_time(t)
     check_rate(rate, path)
     return ImuData(t=t - t[0], accel=accel, gyro=gyro, temp=temp, rate_hz=rate, source="csv",
                    name=path.name, gaps=gaps, notes=[FRD_CSV_NOTE] if frd else [],
                    frame_note=_frd_frame_note() if frd else None,
-                   t0_s=float(t[0]) if len(t) else 0.0, load_warnings=[cut] if cut else [])
+                   t0_s=float(t[0]) if len(t) else 0.0, load_warnings=warned)
+
+
+TEMP_REPORTED_C = (mpu6050.temperature_c(-32768), mpu6050.temperature_c(32767))
+"""What an MPU-6050 can report at all, °C: its TEMP_OUT register is an int16 read as
+raw / 340 + 36.53 (docs/conventions.md §1), so −59.85 … +132.9 °C. A CSV ``temp`` beyond it was
+never measured by the chip: the column is in another unit (the raw register, °F, kelvin), and
+read as °C it would move every temperature model (a bias slope per "°C" 340× too small, a
+tempcal valid over temperatures the board never saw). Refused (:func:`check_temperature`)."""
+
+
+def check_temperature(temp: np.ndarray, path: Path) -> str | None:
+    """Refuse a ``temp`` column (read as °C, docs/conventions.md §3.1) with a value the chip
+    cannot report (:data:`TEMP_REPORTED_C`), naming the unit it is likely in and the
+    conversion; the warning (or None) when it leaves the chip's operating range
+    (:data:`mpu6050.OPERATING_TEMPERATURE_C`, −40 … +85 °C), where the datasheet's figures no
+    longer hold and °F (77 °F at room temperature) is the likely cause."""
+    lo, hi = float(np.min(temp)), float(np.max(temp))
+    low, high = TEMP_REPORTED_C
+    if lo < low or hi > high:
+        peak = lo if lo < low else hi
+        raise ImucalError(
+            f"{path}: temp reaches {peak:.6g} °C, which no MPU-6050 reports (its TEMP_OUT "
+            f"register spans {low:.4g} … {high:+.4g} °C): {_temp_unit_hint(temp)}; the temp "
+            "column must be in °C — convert it (or leave it out)")
+    op_lo, op_hi = mpu6050.OPERATING_TEMPERATURE_C
+    if lo >= op_lo and hi <= op_hi:
+        return None
+    peak = lo if lo < op_lo else hi
+    said = (f"{path.name}: temp reaches {peak:.4g} °C, outside the MPU-6050's operating range "
+            f"({op_lo:g} … {op_hi:+g} °C)")
+    if _fits_operating((temp - 32.0) / 1.8):
+        return f"{said}: is it in °F? °C = (°F − 32) / 1.8; imucal reads temp in °C"
+    return f"{said}: the chip's datasheet figures do not hold there — is temp in °C?"
+
+
+def _fits_operating(temp_c: np.ndarray) -> bool:
+    op_lo, op_hi = mpu6050.OPERATING_TEMPERATURE_C
+    return bool(op_lo <= float(np.min(temp_c)) and float(np.max(temp_c)) <= op_hi)
+
+
+def _temp_unit_hint(temp: np.ndarray) -> str:
+    """The unit a ``temp`` column not in °C is likely in: the one whose conversion puts every
+    value in the chip's operating range (the raw register only for whole numbers, as it
+    is read: to 0.01, a count printed after a float conversion), else a question."""
+    whole = bool(np.all(np.abs(temp - np.round(temp)) <= 0.01))  # (a count through a float)
+    if whole and _fits_operating(mpu6050.temperature_c(temp)):
+        return (f"is it the raw TEMP_OUT register? °C = raw/{mpu6050.TEMP_SENSITIVITY:g} "
+                f"+ {mpu6050.TEMP_OFFSET_C:g}")
+    if _fits_operating(temp - 273.15):
+        return "is it in kelvin? °C = K − 273.15"
+    if _fits_operating((temp - 32.0) / 1.8):
+        return "is it in °F? °C = (°F − 32) / 1.8"
+    return "is it in another unit?"
 
 
 def _frd_frame_note() -> str:

@@ -1,0 +1,113 @@
+"""The contract CSV's temperature column, separators and headers (session 6 findings T6-1,
+T6-3): a column not in the contract's units is refused in one line naming the unit it is
+likely in and the fix, never read as °C; numbers against the temperatures that made them."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import assert_one_line_error, run_here
+
+from imucal import mpu6050
+from imucal.errors import ImucalError
+from imucal.io.imu_csv import TEMP_REPORTED_C, read_imu_csv
+from imucal.io.imu_data import ImuData
+from imucal.io.load import load_imu
+
+G0 = mpu6050.G0
+
+
+def still_data(temp_c: np.ndarray, rate_hz: float = 100.0, seed: int = 0) -> ImuData:
+    """A still sensor, flat, with the MPU-6050's noise, warming along ``temp_c`` (°C)."""
+    rng = np.random.default_rng(seed)
+    n = temp_c.size
+    accel = np.array([0.0, 0.0, G0]) + rng.normal(0, 0.04, (n, 3))
+    gyro = np.radians([0.5, -0.3, 0.2]) + rng.normal(0, 1e-3, (n, 3))
+    return ImuData(t=np.arange(n) / rate_hz, accel=accel, gyro=gyro, temp=temp_c,
+                   rate_hz=rate_hz, source="test", name="still")
+
+
+def write_with_temp(path, data: ImuData, temp_text: list[str]) -> None:
+    rows = ["t,ax,ay,az,gx,gy,gz,temp"]
+    for i in range(data.n):
+        rows.append(",".join([f"{data.t[i]:.6f}", *(f"{v:.9g}" for v in data.accel[i]),
+                              *(f"{v:.9g}" for v in data.gyro[i]), temp_text[i]]))
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_temperature_limits_are_the_registers_span():
+    """−32768 … 32767 counts at 340 LSB/°C from 36.53 °C (docs/conventions.md §1)."""
+    assert TEMP_REPORTED_C[0] == pytest.approx(-59.847, abs=1e-3)
+    assert TEMP_REPORTED_C[1] == pytest.approx(132.9035, abs=1e-3)
+
+
+def test_raw_temp_out_counts_refused_naming_the_conversion(tmp_path):
+    """The register as an Arduino sketch prints it (−3922 at 25 °C): refused, and the
+    conversion the message names gives back the temperatures that made the counts."""
+    truth = np.linspace(24.8, 25.3, 300)
+    d = still_data(truth)
+    counts = np.rint((truth - mpu6050.TEMP_OFFSET_C) * mpu6050.TEMP_SENSITIVITY)
+    p = tmp_path / "raw.csv"
+    write_with_temp(p, d, [f"{c:.0f}" for c in counts])
+    with pytest.raises(ImucalError) as e:
+        load_imu(p)
+    msg = str(e.value)
+    assert f"temp reaches {counts.min():.0f} °C" in msg, msg
+    assert "raw TEMP_OUT register? °C = raw/340 + 36.53" in msg and "\n" not in msg
+    fixed = tmp_path / "fixed.csv"
+    write_with_temp(fixed, d, [f"{c / 340 + 36.53:.6f}" for c in counts])
+    back = load_imu(fixed)
+    assert np.abs(back.temp - truth).max() <= 0.5 / 340 + 1e-6
+    assert back.load_warnings == []
+    proc = run_here("info", str(p), check=False)
+    assert_one_line_error(proc, "raw TEMP_OUT register")
+
+
+def test_kelvin_refused_naming_kelvin(tmp_path):
+    truth = np.linspace(20.0, 22.0, 200)
+    p = tmp_path / "k.csv"
+    write_with_temp(p, still_data(truth), [f"{v + 273.15:.4f}" for v in truth])
+    with pytest.raises(ImucalError, match=r"temp reaches 295\.15 °C.*kelvin\? °C = K − 273\.15"):
+        read_imu_csv(p)
+
+
+def test_fahrenheit_warm_up_warned_in_stderr_and_json(tmp_path):
+    """A warm-up 12 → 48 °C logged in °F (53.6 → 118.4): every value is one the chip can
+    report, so it is read, with a warning naming °F (stderr and the JSON warnings), and
+    ``info`` does not call the file truncated."""
+    truth = np.linspace(12.0, 48.0, 400)
+    p = tmp_path / "f.csv"
+    write_with_temp(p, still_data(truth), [f"{v * 1.8 + 32:.4f}" for v in truth])
+    d = load_imu(p)
+    assert np.allclose(d.temp, truth * 1.8 + 32, atol=1e-4)  # read as given, not converted
+    assert len(d.load_warnings) == 1
+    w = d.load_warnings[0]
+    assert "temp reaches 118.4 °C, outside the MPU-6050's operating range" in w, w
+    assert "°F? °C = (°F − 32) / 1.8" in w
+    proc = run_here("fuse", str(p), "--json", check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["warnings"][0] == w
+    assert proc.stderr.count(f"warning: {w}") == 1
+    info = json.loads(run_here("info", str(p), "--json").stdout)
+    assert info["truncated"] is False and info["truncation"] == "" and info["warnings"] == [w]
+
+
+@pytest.mark.parametrize("top, warned, refused", [(85.0, False, False), (-40.0, False, False),
+                                                  (90.0, True, False), (-50.0, True, False),
+                                                  (132.5, True, False), (133.5, False, True),
+                                                  (-61.0, False, True)])
+def test_operating_and_reported_ranges(tmp_path, top, warned, refused):
+    truth = np.linspace(25.0, top, 200)
+    p = tmp_path / "r.csv"
+    write_with_temp(p, still_data(truth), [f"{v:.4f}" for v in truth])
+    if refused:
+        with pytest.raises(ImucalError, match="which no MPU-6050 reports"):
+            read_imu_csv(p)
+        return
+    d = read_imu_csv(p)
+    assert np.allclose(d.temp, truth, atol=1e-4)
+    assert bool(d.load_warnings) is warned, d.load_warnings
+    if warned:
+        assert f"temp reaches {top:.4g} °C" in d.load_warnings[0]
