@@ -5,6 +5,7 @@ likely in and the fix, never read as °C; numbers against the temperatures that 
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from conftest import assert_one_line_error, run_here
 
 from imucal import mpu6050
 from imucal.errors import ImucalError
-from imucal.io.imu_csv import TEMP_REPORTED_C, read_imu_csv
+from imucal.io.imu_csv import TEMP_REPORTED_C, CsvUnits, read_imu_csv, read_reference_csv
 from imucal.io.imu_data import ImuData
 from imucal.io.load import load_imu
 
@@ -111,3 +112,111 @@ def test_operating_and_reported_ranges(tmp_path, top, warned, refused):
     assert bool(d.load_warnings) is warned, d.load_warnings
     if warned:
         assert f"temp reaches {top:.4g} °C" in d.load_warnings[0]
+
+
+# --- T6-3: separators other than the comma, and column names carrying units -----------------
+
+def sample_csv(tmp_path, n: int = 300) -> tuple[str, ImuData]:
+    """A contract CSV's text (as imucal writes it) and the data in it."""
+    d = still_data(np.linspace(24.0, 25.0, n), seed=3)
+    p = tmp_path / "plain.csv"
+    write_with_temp(p, d, [f"{v:.6f}" for v in d.temp])
+    return p.read_text(), read_imu_csv(p)
+
+
+def same_data(a: ImuData, b: ImuData) -> bool:
+    return (np.array_equal(a.t, b.t) and np.array_equal(a.accel, b.accel)
+            and np.array_equal(a.gyro, b.gyro) and np.array_equal(a.temp, b.temp)
+            and a.rate_hz == b.rate_hz)
+
+
+@pytest.mark.parametrize("sep, name, fix", [("\t", "tabs", "replace the tabs with commas"),
+                                            (" ", "spaces", "replace each run of spaces"),
+                                            ("   ", "spaces", "replace each run of spaces"),
+                                            (";", "semicolons", "export it that way")])
+def test_other_separators_refused_naming_them_and_the_fix(tmp_path, sep, name, fix):
+    """Refused as the semicolon file always was (the contract is comma-separated, decimal
+    points: docs/conventions.md §3.1); the fix the message names gives back the comma file."""
+    text, truth = sample_csv(tmp_path)
+    p = tmp_path / "other.csv"
+    p.write_text(text.replace(",", sep))
+    with pytest.raises(ImucalError) as e:
+        read_imu_csv(p)
+    msg = str(e.value)
+    assert f"the columns are separated by {name};" in msg and fix in msg and "\n" not in msg
+    assert "lacks column" not in msg
+
+    fixed = tmp_path / "fixed.csv"
+    fixed.write_text("\n".join(re.sub(r" +", ",", line.lstrip(" ")) if sep.startswith(" ") else
+                               line.replace(sep, ",") for line in p.read_text().splitlines())
+                     + "\n")
+    assert same_data(read_imu_csv(fixed), truth)
+    assert_one_line_error(run_here("info", str(p), check=False), f"separated by {name}")
+
+
+def test_semicolons_with_decimal_commas_named_as_semicolons(tmp_path):
+    """A spreadsheet's export in a decimal-comma locale: the separator is named, not the
+    commas inside the numbers as 'more fields than the header'."""
+    text, _ = sample_csv(tmp_path)
+    p = tmp_path / "semi.csv"
+    p.write_text(text.replace(",", ";").replace(".", ","))
+    with pytest.raises(ImucalError, match="separated by semicolons"):
+        read_imu_csv(p)
+
+
+def test_names_with_their_units_read_as_the_bare_names(tmp_path):
+    """``t [s], ax (m/s^2), …, temp [°C]``: the units are the ones the columns are read in, so
+    the file reads exactly as the bare header; in FRD columns and a reference's t too."""
+    text, truth = sample_csv(tmp_path)
+    body = text.split("\n", 1)[1]
+    p = tmp_path / "units.csv"
+    p.write_text("t [s],ax (m/s^2),ay [m/s²],az [m/s2],gx [rad/s],gy (rad/s),gz [rad/s],"
+                 "temp [°C]\n" + body)
+    assert same_data(read_imu_csv(p), truth)
+    frd = tmp_path / "frd.csv"
+    frd.write_text("t (s),ax_frd [m/s^2],ay_frd [m/s^2],az_frd [m/s^2],gx_frd [rad/s],"
+                   "gy_frd [rad/s],gz_frd [rad/s],temp [C]\n" + body)
+    d = read_imu_csv(frd)
+    assert np.array_equal(d.accel, truth.accel * [1, -1, -1]) and d.frame_note
+    ref = tmp_path / "ref.csv"
+    ref.write_text("t [s],qw,qx,qy,qz,ax [g]\n0,1,0,0,0,1\n0.01,1,0,0,0,1\n")
+    t, q = read_reference_csv(ref)
+    assert np.array_equal(t, [0, 0.01]) and np.array_equal(q[:, 0], [1, 1])
+
+
+def test_name_units_must_agree_with_the_unit_options(tmp_path):
+    """A header in g or deg/s is checked against --accel-unit/--gyro-unit, not applied: with
+    the options it names the values are those of the bare header with the same options."""
+    text, _ = sample_csv(tmp_path)
+    head, body = text.split("\n", 1)
+    cols = head.split(",")
+    named = [f"{c} [g]" if c.startswith("a") else f"{c} [deg/s]" if c.startswith("g") else c
+             for c in cols]
+    p = tmp_path / "g.csv"
+    p.write_text(",".join(named) + "\n" + body)
+    with pytest.raises(ImucalError, match=r"column 'ax \[g\]' is in g, but --accel-unit is mps2: "
+                                          "give --accel-unit g"):
+        read_imu_csv(p)
+    with pytest.raises(ImucalError, match=r"'gx \[deg/s\]' is in deg/s, but --gyro-unit is rads"):
+        read_imu_csv(p, CsvUnits(accel_unit="g"))
+    u = CsvUnits(accel_unit="g", gyro_unit="dps")
+    bare = tmp_path / "bare.csv"
+    bare.write_text(text)
+    assert same_data(read_imu_csv(p, u), read_imu_csv(bare, u))
+    proc = run_here("info", str(p), check=False)
+    assert_one_line_error(proc, "give --accel-unit g")
+
+
+@pytest.mark.parametrize("header, needle", [
+    ("time [s],ax,ay,az,gx,gy,gz", "the column names carry units; name them t, ax, ay, az, gx"),
+    ("t [ms],ax,ay,az,gx,gy,gz", "t is read in seconds; convert it to seconds"),
+    ("t,ax [mg],ay [mg],az [mg],gx,gy,gz", "units imucal does not read ('ax [mg]')"),
+    ("t,ax,ay,az,gx,gy,gz,temp [°F]", "temp is read in °C"),
+])
+def test_names_with_other_units_refused(tmp_path, header, needle):
+    p = tmp_path / "u.csv"
+    p.write_text(header + "\n0,0,0,9.8,0,0,0" + (",25" if "temp" in header else "")
+                 + "\n0.01,0,0,9.8,0,0,0" + (",25" if "temp" in header else "") + "\n")
+    with pytest.raises(ImucalError) as e:
+        read_imu_csv(p)
+    assert needle in str(e.value) and "\n" not in str(e.value), str(e.value)

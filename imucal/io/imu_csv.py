@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -90,10 +91,12 @@ class CsvUnits:
                 "counts": mpu6050.gyro_scale(self.gyro_range)}[self.gyro_unit]
 
 
-def _read_table(path: Path, required: tuple[str, ...], what: str
-                ) -> tuple[pd.DataFrame, dict, str | None]:
-    """The table, its columns by lower-case name, and the warning when the file's last line
-    was dropped as cut short (:func:`_cut_last_line`)."""
+def _read_table(path: Path, required: tuple[str, ...], what: str,
+                units: CsvUnits | None = None) -> tuple[pd.DataFrame, dict, str | None]:
+    """The table, its columns by lower-case name (a name carrying a unit the contract reads
+    there, ``ax [m/s^2]``, by its name: :func:`_header_names`; ``units``: the unit options it
+    must agree with, None for a file without them), and the warning when the file's last
+    line was dropped as cut short (:func:`_cut_last_line`)."""
     import pandas as pd
 
     if not path.exists():
@@ -103,6 +106,7 @@ def _read_table(path: Path, required: tuple[str, ...], what: str
     check_input_file(path)
     if path.stat().st_size == 0:
         raise ImucalError(f"{path}: the file is empty; expected a header row ({', '.join(required)})")
+    _check_separator(path, required)
     import warnings
 
     try:
@@ -119,8 +123,6 @@ def _read_table(path: Path, required: tuple[str, ...], what: str
     except UnicodeDecodeError as exc:
         raise ImucalError(_undecodable(path, exc)) from None
     except pd.errors.ParserError as exc:
-        import re
-
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         long_row = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", first)
         if long_row:  # pandas' tokenizer words it for its own developers
@@ -131,17 +133,19 @@ def _read_table(path: Path, required: tuple[str, ...], what: str
     header = _raw_rows(path, 0)
     if any(issubclass(w.category, pd.errors.ParserWarning) for w in caught):
         raise ImucalError(_extra_fields(path, 0 if header is None else len(header[1])))
-    names = [] if header is None else [f.strip().lower() for f in header[1]]
+    names = [] if header is None else _header_names(path, header[1], required, units)
     for i, name in enumerate(names):
         if name and name in names[:i]:
             raise ImucalError(f"{path}: column {name} appears twice in the header (names "
                               "are read in any case); remove or rename one of them")
-    cols = {str(c).strip().lower(): c for c in df.columns}
+    cols = dict(zip(_header_names(path, [str(c) for c in df.columns], required, units),
+                    df.columns, strict=True))
     missing = [c for c in required if c not in cols]
-    if missing and len(df.columns) == 1 and ";" in str(df.columns[0]):
-        raise ImucalError(f"{path}: the columns are separated by semicolons; imucal reads "
-                          f"comma-separated CSV with decimal points (header "
-                          f"{','.join(required)}): export it that way")
+    if missing and any(_UNIT_IN_NAME.match(c) for c in cols):
+        raise ImucalError(
+            f"{path}: {what} CSV lacks column(s) {', '.join(missing)} (has: {', '.join(cols)}): "
+            f"the column names carry units; name them {', '.join(required)}"
+            + (" (the units by --accel-unit/--gyro-unit)" if units is not None else ""))
     if missing:
         raise ImucalError(
             f"{path}: {what} CSV lacks column(s) {', '.join(missing)} "
@@ -155,6 +159,102 @@ def _read_table(path: Path, required: tuple[str, ...], what: str
                           + (f" ({cut})" if cut else ""))
     _check_short_rows(df, cols, required, path)
     return df, cols, cut
+
+
+SEPARATORS = ((";", "semicolons"), ("\t", "tabs"))
+"""Column separators other than the contract's comma that a header is checked for
+(:func:`_check_separator`); a header of words separated by spaces is the third."""
+
+
+def _check_separator(path: Path, required: tuple[str, ...]) -> None:
+    """Refuse a file whose header holds no comma but another separator (semicolons — with
+    decimal commas, as a spreadsheet in many locales exports —, tabs, spaces): the contract CSV
+    is comma-separated with decimal points (docs/conventions.md §3.1), and read with commas such
+    a file is one column, reported as every column missing."""
+    header = _raw_rows(path, 0)
+    if header is None or len(header[1]) > 1:
+        return
+    line = header[1][0].lstrip("\ufeff").strip()
+    fix = f"imucal reads comma-separated CSV with decimal points (header {','.join(required)})"
+    for sep, name in SEPARATORS:
+        if sep in line:
+            how = ("export it that way" if sep == ";" else
+                   "replace the tabs with commas (tr '\\t' , < in.tsv > out.csv) or export it "
+                   "that way")
+            raise ImucalError(f"{path}: the columns are separated by {name}; {fix}: {how}")
+    if len(line.split()) > 1:
+        raise ImucalError(f"{path}: the columns are separated by spaces; {fix}: replace each "
+                          "run of spaces with one comma (sed -E 's/^ +//; s/ +/,/g' in.txt > "
+                          "out.csv) or export it that way")
+
+
+_UNIT_IN_NAME = re.compile(r"^(?P<name>[^\[\](){}]*?)\s*[\[({]\s*(?P<unit>[^\[\](){}]*?)\s*"
+                           r"[\])}]$")
+"""A column name carrying a unit: ``ax [m/s^2]``, ``t (s)``, ``temp {°C}``."""
+_ACCEL_UNIT_NAMES = {"m/s^2": "mps2", "m/s²": "mps2", "m/s2": "mps2", "m/s/s": "mps2",
+                     "m s^-2": "mps2", "m s-2": "mps2", "mps2": "mps2", "g": "g",
+                     "counts": "counts", "count": "counts", "lsb": "counts", "raw": "counts"}
+_GYRO_UNIT_NAMES = {"rad/s": "rads", "rad s^-1": "rads", "rad s-1": "rads", "rads": "rads",
+                    "deg/s": "dps", "°/s": "dps", "dps": "dps", "degrees/s": "dps",
+                    "counts": "counts", "count": "counts", "lsb": "counts", "raw": "counts"}
+_SECONDS = ("s", "sec", "secs", "second", "seconds")
+_CELSIUS = ("c", "°c", "degc", "deg c", "celsius")
+"""The units a contract column's name may carry, by the unit option's value they mean (accel,
+gyro) or the one unit the column is read in (t: s, temp: °C), as written in lower case."""
+
+
+def _header_names(path: Path, names: list[str], required: tuple[str, ...],
+                  units: CsvUnits | None) -> list[str]:
+    """The header's names as the contract reads them (stripped, lower case); a contract
+    column's name carrying a unit (``ax [m/s^2]``) by its bare name when the unit is the one
+    the column is read in (t: s, temp: °C, accel/gyro: ``units``' --accel-unit/--gyro-unit),
+    and refused in one line when it is another or one imucal does not know there. Other
+    columns (ignored by the reader) are kept as they are."""
+    out = []
+    known = set(required) | ({"temp"} if units is not None else set())
+    for raw in names:
+        name = raw.strip().lower().lstrip("\ufeff")
+        m = _UNIT_IN_NAME.match(name)
+        if m is None or m["name"] not in known:
+            out.append(name)
+            continue
+        base, unit = m["name"], m["unit"]
+        _check_name_unit(path, raw.strip(), base, unit, required, units)
+        out.append(base)
+    return out
+
+
+def _check_name_unit(path: Path, raw: str, base: str, unit: str, required: tuple[str, ...],
+                     units: CsvUnits | None) -> None:
+    """Refuse a contract column whose name carries a unit other than the one it is read in."""
+    bare = ", ".join(required)
+    axis = base.removesuffix(FRD_SUFFIX)
+    if base == "t":
+        if unit in _SECONDS:
+            return
+        raise ImucalError(f"{path}: column {raw!r}: t is read in seconds; convert it to "
+                          "seconds and name it t (or 't [s]')")
+    if base == "temp":
+        if unit in _CELSIUS:
+            return
+        raise ImucalError(f"{path}: column {raw!r}: temp is read in °C (it has no unit "
+                          "option); convert it to °C and name it temp (or 'temp [°C]')")
+    sensor = {"a": "accel", "g": "gyro"}.get(axis[0]) if axis in REQUIRED[1:] else None
+    if sensor is None:
+        raise ImucalError(f"{path}: the column names carry units ({raw!r}); name them {bare}")
+    table = _ACCEL_UNIT_NAMES if sensor == "accel" else _GYRO_UNIT_NAMES
+    meant = table.get(unit)
+    given = units.accel_unit if units is not None and sensor == "accel" else (
+        units.gyro_unit if units is not None else None)
+    if meant is None or given is None:
+        choices = ACCEL_UNITS if sensor == "accel" else GYRO_UNITS
+        raise ImucalError(f"{path}: the column names carry units imucal does not read "
+                          f"({raw!r}); name them {bare} and give the unit with --{sensor}-unit "
+                          f"{'|'.join(choices)}")
+    if meant != given:
+        raise ImucalError(f"{path}: column {raw!r} is in {unit}, but --{sensor}-unit is "
+                          f"{given}: give --{sensor}-unit {meant} (the header's units are "
+                          "checked, not applied)")
 
 
 TAIL_BYTES = 1 << 16
@@ -336,7 +436,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     units.check()
     frd = _frd_header(path)
     suffix = FRD_SUFFIX if frd else ""
-    df, cols, cut = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU")
+    df, cols, cut = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU", units)
     t = _numeric(df, cols, "t", path)
     check_time(t, path)
     check_rate_changes(t, path)
@@ -427,9 +527,16 @@ def _frd_header(path: Path) -> bool:
     if not path.is_file() or path.stat().st_size == 0:
         return False
     header = _raw_rows(path, 0)
-    names = set() if header is None else {f.strip().lower().lstrip("\ufeff")
-                                          for f in header[1]}
+    names = set() if header is None else {_bare_name(f) for f in header[1]}
     return set(FRD_REQUIRED) <= names and not set(REQUIRED[1:]) & names
+
+
+def _bare_name(name: str) -> str:
+    """A header name, lower case, without a unit it carries (``ax_frd [g]`` → ``ax_frd``):
+    only to tell the FRD columns apart; the unit is checked when the table is read."""
+    name = name.strip().lower().lstrip("\ufeff")
+    m = _UNIT_IN_NAME.match(name)
+    return m["name"] if m else name
 
 
 def check_rate_changes(t: np.ndarray, path: Path) -> None:
