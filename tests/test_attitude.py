@@ -352,6 +352,35 @@ def test_quaternion_filter_kernel_equals_reference():
             assert back and not np.array_equal(const.bias[1490], const.bias[k0 - 1])
 
 
+def test_quaternion_filter_correction_leaves_heading():
+    """The accelerometer has no heading: with an exact gyro, from a level start, the filter's
+    heading error (the twist about the vertical of q ⊗ q_true*, whose tilt part is then a
+    swing alone) stays the gyro integration's, 0 to rounding, however its inclination
+    corrections wander (a coning, turning motion with a circling horizontal acceleration that
+    the low-pass partly follows). Each correction turns
+    about a horizontal axis, but their product turns about the vertical as well unless the
+    filter takes that back (before: 68° here, where the corrections circle with the
+    acceleration; up to 1.8° of a simulated drone flight's yaw with its whole bias known)."""
+    from imucal.algo.attitude.quaternion_filter import DEFAULT_QUATERNION, run_quaternion_filter
+
+    fs, n = 200.0, 24000
+    t = np.arange(n) / fs
+    tilt = np.radians(30.0) * (1.0 - np.exp(-t / 5.0))  # from level: q_true[0] = 1
+    cone = tilt[:, None] * np.stack([np.cos(0.7 * t), np.sin(0.7 * t), 0 * t], axis=1)
+    q_true = quat.multiply(quat.from_rotvec(np.stack([0 * t, 0 * t, 0.4 * t], axis=1)),
+                           quat.from_rotvec(cone))
+    g = np.zeros((n, 3))  # the rate of each step over the step, as the filter integrates it
+    g[1:] = quat.to_rotvec(quat.multiply(quat.conjugate(q_true[:-1]), q_true[1:])) * fs
+    lin = 3.0 * np.stack([np.cos(0.25 * t), np.sin(0.25 * t), 0 * t], axis=1)  # m/s², world
+    a = quat.rotate_inverse(q_true, lin + [0.0, 0.0, 9.81])
+    s = replace(DEFAULT_QUATERNION, bias_estimation=False, disturbance_mps2=0.0)
+    r = run_quaternion_filter(g, a, t, q_true[0], s, bias=np.zeros((n, 3)))
+    e = quat.multiply(r.q, quat.conjugate(q_true))
+    twist = 2.0 * np.arctan2(e[:, 3], e[:, 0])
+    assert np.degrees(quat.inclination_error(r.q, q_true)).max() > 2.0  # it did correct
+    assert np.abs(twist).max() < 1e-9
+
+
 def test_bias_estimate_within_truth_on_a_flight(flight):
     """The flight hovers with the motors running and keeps turning in yaw: the bias must
     neither learn the turn rate nor run away (within 0.005 rad/s of the truth at every

@@ -7,7 +7,14 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
      (second-order Butterworth, time constant ``tau_s``): linear accelerations, which average out
      in an inertial frame but not in the sensor frame, are filtered away rather than followed;
   3. the inclination correction q_c (a rotation about horizontal axes) turns the low-passed a_I
-     to vertical, fully, at every step; the output is q = q_c ⊗ q_g;
+     to vertical, fully, at every step; the output is q = q_c ⊗ q_g. q_c's own rotation about
+     the world vertical (the twist of its swing–twist split) is held at its start's: each
+     step turns about a horizontal axis, but a product of turns about changing horizontal
+     axes turns about the vertical too (the correction path's holonomy), a heading the
+     accelerometer cannot have seen — with the whole bias known, up to 1.8° of a simulated
+     drone flight's yaw (0.2° of a flight's) on top of the gyro's own; held, the heading is
+     the gyro integration's and the inclination is unchanged (a turn about the world
+     vertical on the left leaves the vertical seen in the sensor frame as it was);
   4. gyro bias: a Kalman filter whose state is (b, c), the bias b + c·θ with θ = T − T₀ the
      sensor's low-passed temperature less its start (rad/s, rad/s/°C; covariance P, 6×6; c's
      prior uniform within the datasheet's bound ``bias_tempco_dps_per_c``; without a
@@ -407,7 +414,33 @@ _RG, _RS, _RA, _RSA, _RD = 134, 137, 140, 143, 146
 _REST_T, _STEADY_T, _DIST_T, _CALM_T, _WZ, _GREF, _TPREV = range(149, 156)
 _SNB, _SNP, _SETTLE_T, _RV = 156, 162, 198, 199  # snapshots of x (6) and P (36)
 _LBA, _LBB, _LB_CLK = 202, 244, 286  # the bias 1-2 lookbacks before: x (6) and P (36) each
-STATE_SIZE = 287
+_TW = 287  # q_c's rotation about the world vertical at the start (w, z of its twist), held
+STATE_SIZE = 289
+
+
+@njit(cache=True, nogil=True)
+def _twist(w, z):
+    """(w, z) of the twist of the quaternion (w, ·, ·, z) about the world vertical (its
+    swing–twist split q = twist ⊗ swing, the swing about a horizontal axis); (1, 0) where it
+    is undefined (a half turn about a horizontal axis)."""
+    n = math.sqrt(w * w + z * z)
+    if n < 1e-12:
+        return 1.0, 0.0
+    return w / n, z / n
+
+
+@njit(cache=True, nogil=True)
+def _hold_twist(cw, cx, cy, cz, tw, tz):
+    """q_c with its twist about the world vertical set back to (tw, tz): (tw, tz) ⊗ its
+    twist* ⊗ q_c. Left-multiplying by a rotation about the world vertical leaves the vertical
+    seen in the sensor frame as it was (the inclination to the bit of rounding), so only
+    the heading the corrections' composition turned is taken back: each correction turns
+    about a horizontal axis, but a product of such turns about changing axes turns about
+    the vertical too (the holonomy of the correction path), a heading the accelerometer
+    cannot have seen."""
+    aw, az = _twist(cw, cz)
+    rw, rz = tw * aw + tz * az, tz * aw - tw * az  # (tw, tz) ⊗ (aw, −az), about z alone
+    return _mul(rw, 0.0, 0.0, rz, cw, cx, cy, cz)
 
 
 @njit(cache=True, nogil=True)
@@ -467,6 +500,8 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
         state[_LBA + i] = state[_BS + i]
         state[_LBB + i] = state[_BS + i]
     state[_SETTLE_T] = np.inf if aligned else 0.0
+    tw, tz = _twist(q0[0], q0[3])
+    state[_TW], state[_TW + 1] = tw, tz
     for i in range(3):  # the largest deviation the rest detector accepts, until measured
         state[_RV + i] = coef[_REST_GYR] ** 2 / 3.0
 
@@ -547,6 +582,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         lba[i] = state[_LBA + i]
         lbb[i] = state[_LBB + i]
     lb_clk = state[_LB_CLK]
+    t0w, t0z = state[_TW], state[_TW + 1]
     lookback = 2.0 * coef[_DIST_TAU]
     xin = np.empty(m)
     H = np.empty((3, 3))  # H, e, w: set whole by each update before use
@@ -704,6 +740,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     # a held low-pass says nothing of the bias, nor one settling after a turn
                     corrected = not disturbed and settle_time >= coef[_SETTLE]
                     cw, cx, cy, cz = _mul(qw_, hx, hy, 0.0, cw, cx, cy, cz)
+                    cw, cx, cy, cz = _hold_twist(cw, cx, cy, cz, t0w, t0z)
                     nrm = math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
                     cw, cx, cy, cz = cw / nrm, cx / nrm, cy / nrm, cz / nrm
         # --- bias: Kalman prediction and update
@@ -807,6 +844,13 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     estimate = c.estimate_bias and fixed_bias is None
     q_g = np.array([1.0, 0.0, 0.0, 0.0])
     q_c = np.asarray(q0, float).copy()
+
+    def twist_of(q: np.ndarray) -> np.ndarray:  # about the world vertical: q = twist ⊗ swing
+        tw = np.array([q[0], 0.0, 0.0, q[3]])
+        n = float(np.linalg.norm(tw))
+        return tw / n if n >= 1e-12 else np.array([1.0, 0.0, 0.0, 0.0])
+
+    twist0 = twist_of(q_c)
     x = np.concatenate([np.asarray(b0, float), np.zeros(3)])  # (b, c): bias b + c·θ
     P = np.diag(np.concatenate([np.asarray(p0, float), np.full(3, c.tempco_p0)]))
     th_all = np.zeros(n) if theta is None else np.asarray(theta, float)
@@ -915,8 +959,9 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                 half = math.sqrt(max((v[2] + 1.0) * 0.5, 0.0))
                 if half > 1e-6:
                     corr = np.array([v[1] / half, -v[0] / half])  # 2·(x, y) of the rotation
-                    q_c = quat.normalize(quat.multiply(
-                        np.array([half, corr[0] / 2, corr[1] / 2, 0.0]), q_c))
+                    q_c = quat.multiply(np.array([half, corr[0] / 2, corr[1] / 2, 0.0]), q_c)
+                    q_c = quat.normalize(quat.multiply(quat.multiply(
+                        twist0, quat.conjugate(twist_of(q_c))), q_c))  # its start's twist
         if estimate and dt > 0:
             grow = np.concatenate([np.diag(P)[:3] < c.bias_p0, np.zeros(3, bool)])
             P = P + np.diag(np.where(grow, c.bias_v_per_s * dt, 0.0))
