@@ -34,6 +34,8 @@ def test_strapdown_fast_equals_reference():
     t = np.cumsum(rng.uniform(0.004, 0.006, 2000))
     q0 = quat.normalize(rng.normal(size=4))
     assert np.allclose(strapdown(w, t, q0), strapdown_reference(w, t, q0), atol=1e-12)
+    b = rng.normal(0, 0.1, 3)  # with a bias: strapdown_blocks' loop (the hot path)
+    assert np.allclose(strapdown(w, t, q0, bias=b), strapdown_reference(w - b, t, q0), atol=1e-12)
 
 
 def test_complementary_masked_equals_lfilter():

@@ -38,44 +38,36 @@ def strapdown(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
               ) -> np.ndarray:
     """Attitude (N×4) from integrating the rates ``gyro − bias`` (N×3, rad/s; ``bias``: 3
     values or N×3, or a function of (a, z) giving its rows a … z−1; None: the gyro as it
-    is) from ``q0``. With a bias the difference is formed
-    a block of :data:`quaternion.BLOCK` rows at a time, not as an N×3 copy (issue 19 item 5):
-    each block starts from the attitude the one before ended at (the kernel writes its start
-    unchanged), so the result is ``strapdown(gyro − bias, t, q0)`` to the bit."""
+    is) from ``q0``. With a bias the difference is formed a block of
+    :data:`quaternion.BLOCK` rows at a time (:func:`strapdown_blocks`), not as an N×3 copy
+    (issue 19 item 5): the result is ``strapdown(gyro − bias, t, q0)`` to the bit."""
     n = len(t)
     out = np.empty((n, 4))
-    t = np.ascontiguousarray(t, float)
     if bias is None:
-        _strapdown(np.ascontiguousarray(gyro, float), t, np.asarray(q0, float), out)
+        _strapdown(np.ascontiguousarray(gyro, float), np.ascontiguousarray(t, float),
+                   np.asarray(q0, float), out)
         return out
-    rows = bias if callable(bias) else None
-    arr = None if rows is not None else np.asarray(bias, float)
-    q = np.asarray(q0, float)
-    for s in range(0, n, quat.BLOCK):
-        a, e = max(s - 1, 0), min(n, s + quat.BLOCK)  # from the last row of the block before
-        if rows is not None:
-            g = gyro[a:e] - rows(a, e)
-        else:
-            assert arr is not None
-            g = gyro[a:e] - (arr[a:e] if arr.ndim == 2 else arr)
-        _strapdown(np.ascontiguousarray(g, float), t[a:e], q, out[a:e])
-        q = out[e - 1].copy()
+    for _rows in strapdown_blocks(gyro, t, q0, bias, out=out):
+        pass  # each block integrated into its rows of out
     return out
 
 
 def strapdown_blocks(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
                      bias: np.ndarray | Callable[[int, int], np.ndarray] | None = None,
-                     block: int = quat.BLOCK) -> Iterator[tuple[int, int, np.ndarray]]:
+                     block: int = quat.BLOCK, out: np.ndarray | None = None
+                     ) -> Iterator[tuple[int, int, np.ndarray]]:
     """:func:`strapdown` a block of ``block`` rows at a time: yields (s, e, the attitude's rows
-    s … e−1), each block from the attitude the one before ended at, so the rows are the
-    whole integration's to the bit; the yielded array is reused by the next block (copy what
-    is kept). For a caller that uses each row once: no N×4 (issue 19 item 5)."""
+    s … e−1), each block from the attitude the one before ended at (the kernel writes its
+    start unchanged), so the rows are the whole integration's to the bit; the yielded array
+    is reused by the next block (copy what is kept). For a caller that uses each row once: no
+    N×4 (issue 19 item 5). ``out`` (N×4): the blocks are integrated into it instead, the
+    rows yielded views of it."""
     n = len(t)
     t = np.ascontiguousarray(t, float)
     rows = bias if callable(bias) else None
     arr = None if rows is not None or bias is None else np.asarray(bias, float)
     q = np.asarray(q0, float)
-    buf = np.empty((min(n, block + 1), 4))
+    buf = np.empty((min(n, block + 1), 4)) if out is None else out
     for s in range(0, n, block):
         a, e = max(s - 1, 0), min(n, s + block)  # from the last row of the block before
         if rows is not None:
@@ -84,10 +76,10 @@ def strapdown_blocks(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray,
             g = gyro[a:e] - (arr[a:e] if arr.ndim == 2 else arr)
         else:
             g = gyro[a:e]
-        out = buf[:e - a]
-        _strapdown(np.ascontiguousarray(g, float), t[a:e], q, out)
-        q = out[-1].copy()
-        yield s, e, out[s - a:]
+        q_rows = buf[:e - a] if out is None else out[a:e]
+        _strapdown(np.ascontiguousarray(g, float), t[a:e], q, q_rows)
+        q = q_rows[-1].copy()
+        yield s, e, q_rows[s - a:]
 
 
 def strapdown_reference(gyro: np.ndarray, t: np.ndarray, q0: np.ndarray) -> np.ndarray:
