@@ -26,7 +26,10 @@ it strongly, ΔBIC > 10, and is not reported as a bias instability). A rate
 ramp must likewise show its own +1 slope, or the model without it is used (one random-walk path
 looks like a ramp over a recording's length). A term the chosen
 model leaves out has value None, and for the white noise and random walk an upper bound from the
-longest τ (the term alone cannot exceed the 95 % upper confidence limit there) is given instead.
+longest τ (the term alone cannot exceed the 95 % upper confidence limit there) is given instead
+(the white noise's from the shortest τ fitted, which must lie past the sensor's low-pass: inside
+its correlation time the curve is far below the white line — :func:`lowpass_peak` finds where
+that ends when the filter is not recorded).
 """
 
 from __future__ import annotations
@@ -183,6 +186,43 @@ def nnls_irls_reference(basis: np.ndarray, var: np.ndarray, edf: np.ndarray,
             break
         m = m_new
     return x / scale
+
+
+LOWPASS_SEARCH_MAX_S = 1.0
+"""The low-pass peak is looked for at τ ≤ this: the slowest DLPF of the MPU-6050 (5 Hz) peaks
+at 0.1 s, and a sensor's anti-alias filter below ≈ 0.5 Hz would be no anti-alias filter; longer
+τ belong to the bias instability and random walk, whose rise is not a filter's."""
+LOWPASS_PEAK_FACTOR = 2.0
+"""The fit starts at this × the τ of the low-pass peak. The MPU-6050's DLPF (a second-order
+low-pass, simulated as a Butterworth) peaks at τ ≈ 0.5/bandwidth, so this is 1/bandwidth, the
+start the known-DLPF path uses; a first-order low-pass (correlation time T) peaks at 1.89·T
+(IEEE Std 952, annex C, exponentially correlated noise), so this is 3.8·T, past which its
+deficit below the white line is under 3·T/τ."""
+
+
+def lowpass_peak(tau: np.ndarray, adev: np.ndarray) -> float | None:
+    """τ (s) of the Allan deviation's low-pass peak, or None when the curve shows none.
+
+    White noise through a low-pass filter sampled well above the filter's bandwidth has an
+    ADEV that rises over the first τ (the samples are smooth: σ ∝ τ while τ is inside the
+    filter's correlation time), peaks, and only then falls as τ^−½; fitted from one sample,
+    the white term cannot follow it and a flat term is taken instead. The peak is the first
+    local maximum that follows a rise, within τ ≤ ``LOWPASS_SEARCH_MAX_S`` (a fall first —
+    quantisation — and then a rise is passed over; a curve still rising at that τ gives that
+    τ). A curve that falls from its first τ (samples white at their own spacing: a filter
+    near or above the Nyquist frequency, or averaging decimation) gives None."""
+    tau = np.asarray(tau, float)
+    adev = np.asarray(adev, float)
+    ok = np.isfinite(adev) & (adev > 0) & (tau <= LOWPASS_SEARCH_MAX_S)
+    t, a = tau[ok], adev[ok]
+    if len(t) < 2:
+        return None
+    up = np.diff(a) > 0
+    if not up.any():
+        return None
+    first_up = int(np.argmax(up))
+    down = np.flatnonzero(~up[first_up:])
+    return float(t[first_up + down[0]] if down.size else t[-1])
 
 
 def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,

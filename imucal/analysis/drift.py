@@ -12,9 +12,16 @@ from imucal import mpu6050
 from imucal._numba import plain_below
 from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_window_means, column_mean_std
-from imucal.algo.noise_model import NoiseFit, NoiseFitSettings, fit_noise
+from imucal.algo.noise_model import (
+    LOWPASS_PEAK_FACTOR,
+    NoiseFit,
+    NoiseFitSettings,
+    fit_noise,
+    lowpass_peak,
+)
 from imucal.analysis.drift_settings import DEFAULT_DRIFT as DEFAULT_DRIFT
 from imucal.analysis.drift_settings import DriftSettings as DriftSettings
+from imucal.analysis.drift_settings import dlpf_bandwidth_hz
 from imucal.analysis.stillness import STILL_FACTOR as STILL_FACTOR
 from imucal.analysis.stillness import noise_floor_variance as noise_floor_variance
 from imucal.analysis.stillness import window_ratios
@@ -25,6 +32,67 @@ SENSORS = ("accel", "gyro")
 UNITS = {"accel": ("m/s²", "m/s²/√Hz", "m/s³/√Hz"), "gyro": ("rad/s", "rad/s/√Hz", "rad/s²/√Hz")}
 
 
+@dataclass(frozen=True)
+class FitStart:
+    """Where a sensor's noise fit starts (τ shorter than this are shaped by its low-pass)."""
+
+    tau_min_s: float
+    source: str
+    """``dlpf_cfg`` (1/bandwidth of the DLPF_CFG the input records), ``--dlpf`` or
+    ``--bandwidth-hz`` (1/bandwidth of the one given), ``adev_peak`` (the filter unknown:
+    LOWPASS_PEAK_FACTOR × the Allan curve's low-pass peak, the latest of the three axes'),
+    ``white`` (the filter unknown and the curve falls from one sample: no low-pass seen, the
+    fit starts at the first τ)."""
+    adev_peak_s: float | None
+    """The low-pass peak of the Allan curve (the latest of the axes'), s; None: none seen."""
+    bandwidth_hz: float | None = None
+    """The bandwidth the start comes from (dlpf_cfg, --dlpf, --bandwidth-hz), Hz."""
+
+    def text(self) -> str:
+        """One line for the human output."""
+        start = f"the noise fit starts at τ = {_ms(self.tau_min_s)}"
+        if self.bandwidth_hz is not None:
+            by = {"dlpf_cfg": "the recorded DLPF_CFG's", "--dlpf": "--dlpf's",
+                  "--bandwidth-hz": "--bandwidth-hz"}[self.source]
+            return f"{start} (1/bandwidth, {by} {self.bandwidth_hz:g} Hz)"
+        if self.source == "adev_peak" and self.adev_peak_s is not None:
+            return (f"{start}: the low-pass is not recorded and the Allan curve peaks at "
+                    f"{_ms(self.adev_peak_s)} (a filtered signal), so the fit starts at "
+                    f"{LOWPASS_PEAK_FACTOR:g}× that (give --dlpf or --bandwidth-hz if known)")
+        return (f"{start}: the low-pass is not recorded and the Allan curve falls from one "
+                "sample (the samples are white at their own spacing)")
+
+    def short(self) -> str:
+        """A few words for a file's comment."""
+        if self.bandwidth_hz is not None:
+            return f"τ ≥ {_ms(self.tau_min_s)} (1/{self.bandwidth_hz:g} Hz, {self.source})"
+        if self.source == "adev_peak":
+            return (f"τ ≥ {_ms(self.tau_min_s)} ({LOWPASS_PEAK_FACTOR:g}× the Allan curve's "
+                    "low-pass peak; the filter is not recorded)")
+        return "τ from one sample (no low-pass seen; the filter is not recorded)"
+
+    def to_json(self) -> dict:
+        return {"tau_s": self.tau_min_s, "from": self.source, "adev_peak_s": self.adev_peak_s,
+                "bandwidth_hz": self.bandwidth_hz}
+
+
+def _ms(tau_s: float) -> str:
+    return f"{tau_s * 1e3:.3g} ms" if tau_s < 1 else f"{tau_s:.3g} s"
+
+
+def fit_start(tau: np.ndarray, adev: np.ndarray, bandwidth_hz: float | None,
+              source: str) -> FitStart:
+    """The shortest τ of a sensor's noise fit: 1/bandwidth when the low-pass is known (the
+    recorded DLPF_CFG, or given), else LOWPASS_PEAK_FACTOR × the Allan curve's low-pass peak
+    (the latest of the columns', so that no axis is fitted inside its filter), else 0 — the
+    curve falls from one sample."""
+    peaks = [p for c in range(adev.shape[1]) if (p := lowpass_peak(tau, adev[:, c])) is not None]
+    peak = max(peaks) if peaks else None
+    if bandwidth_hz is not None:
+        return FitStart(1.0 / bandwidth_hz, source, peak, bandwidth_hz)
+    if peak is None:
+        return FitStart(0.0, "white", None)
+    return FitStart(LOWPASS_PEAK_FACTOR * peak, "adev_peak", peak)
 
 
 @dataclass
@@ -42,6 +110,8 @@ class SensorDrift:
     temp_r2: np.ndarray | None
     allan: allan.AllanResult
     fits: list[NoiseFit]
+    fit_start: FitStart
+    """Where the noise fit starts and why."""
 
     def term(self, name: str) -> list[float | None]:
         return [f.terms[name].value for f in self.fits]
@@ -110,6 +180,7 @@ class DriftResult:
                 "tau_ranges_s": {k: s.ranges(k) for k in
                                  ("white", "random_walk", "bias_instability", "quantization")},
                 "noise_terms": [_terms_json(f) for f in s.fits],
+                "fit_tau_min": s.fit_start.to_json(),
                 "discrete": {
                     "noise_sigma_per_sample": [None if v is None else v * math.sqrt(self.rate_hz)
                                                for v in nd],
@@ -255,11 +326,18 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
             warnings.append(f"temperature varied by {trange:.1f} °C during the recording: biases "
                             "follow it (see the per-°C slopes); let the sensor warm up for a "
                             "steady measurement")
-    tau_min = 0.0
     dlpf = data.config.dlpf_cfg if data.config else None
     dlpf = dlpf if dlpf in mpu6050.DLPF_TABLE else None  # unknown (imported, damaged): null
-    if dlpf in mpu6050.DLPF_TABLE:
-        tau_min = 1.0 / min(mpu6050.DLPF_TABLE[dlpf][0], mpu6050.DLPF_TABLE[dlpf][2])
+    bandwidth, source = settings.lowpass_hz(), "--bandwidth-hz"
+    if settings.dlpf_cfg is not None:
+        source = "--dlpf"
+    if dlpf is not None:
+        if bandwidth is not None:
+            given = "--dlpf" if settings.dlpf_cfg is not None else "--bandwidth-hz"
+            raise ImucalError(f"{data.shown} records DLPF_CFG {dlpf} "
+                              f"({dlpf_bandwidth_hz(dlpf):g} Hz): {given} is for an input that "
+                              "does not (a CSV, an imported flight log); leave it out")
+        bandwidth, source = dlpf_bandwidth_hz(dlpf), "dlpf_cfg"
     n_long = max(s.stop - s.start for s in segs)
     grid = allan.tau_grid(n_long, data.rate_hz, settings.tau_spacing, settings.per_decade)
     grids = [grid] if settings.tau_spacing == "log" else \
@@ -284,7 +362,8 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
                                 grids)
         result, fit_res = res[0], res[-1]
         trust = (max(s.stop - s.start for s in segs) / data.rate_hz) / 10.0
-        nfs = NoiseFitSettings(tau_min_s=tau_min, tau_trust_s=trust)
+        start = fit_start(fit_res.tau, fit_res.adev, bandwidth, source)
+        nfs = NoiseFitSettings(tau_min_s=start.tau_min_s, tau_trust_s=trust)
         fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], nfs)
                 for c in range(3)]
         st, sv = _decimate(t_w, est, settings.max_series_points)
@@ -296,7 +375,7 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
             clipped_sigma=est.std(axis=0, ddof=1) / math.sqrt(len(est)) if len(est) > 1
             else np.zeros(3),
             series_t=st, series=sv, series_temp=stemp, trend_per_hour=trend, temp_slope=tslope, temp_r2=tr2,
-            allan=result, fits=fits,
+            allan=result, fits=fits, fit_start=start,
         )
     if moved is None:  # a still recording's mean gyro is its bias: as fuse and preflight warn
         from imucal.analysis.fuse import calibrated_bias_warning

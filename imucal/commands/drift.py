@@ -49,6 +49,15 @@ def drift_cmd(
                                        "estimate).")] = Basic(DEFAULT_DRIFT.clip.basic),
     tau: Annotated[TauSpacing, typer.Option(help="Allan τ spacing: octave (1, 2, 4, … samples) or log "
                                      "(10 per decade).")] = TauSpacing(DEFAULT_DRIFT.tau_spacing),
+    dlpf: Annotated[int | None, typer.Option(
+        "--dlpf", help="DLPF_CFG 0..6 of an input that does not record it (a CSV from an "
+        "MPU-6050): the noise fit starts at 1/its bandwidth, as for a session.",
+        show_default=False)] = None,
+    bandwidth_hz: Annotated[float | None, typer.Option(
+        "--bandwidth-hz", help="The samples' low-pass bandwidth (Hz) of an input that does "
+        "not record its DLPF (a CSV, a flight log): the noise fit starts at 1/bandwidth. "
+        "Without it (or --dlpf) the start is found from the Allan curve's low-pass peak.",
+        show_default=False)] = None,
     kalibr: Annotated[Path | None, typer.Option(
         "--kalibr", help="Write Kalibr's imu.yaml (worst axis per sensor, update_rate).",
         show_default=False)] = None,
@@ -74,7 +83,8 @@ def drift_cmd(
     from imucal.io.output import atomic_output, check_outputs
 
     check_outputs({"--kalibr": kalibr}, [session, calibration], force=force)
-    settings = DriftSettings(clip=ClipSettings(window, clip, basic.value), tau_spacing=tau.value)
+    settings = DriftSettings(clip=ClipSettings(window, clip, basic.value), tau_spacing=tau.value,
+                             bandwidth_hz=bandwidth_hz, dlpf_cfg=dlpf)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic, truth=False)
     result = drift(data, settings)
@@ -85,6 +95,9 @@ def drift_cmd(
         note = f"from {data.name}"
         if result.dlpf_cfg is not None:
             note += f"; DLPF_CFG {result.dlpf_cfg} (check its bandwidth against update_rate)"
+        else:
+            note += "; noise fit " + ", ".join(f"{name} {result.sensors[name].fit_start.short()}"
+                                               for name in ("accel", "gyro"))
         with atomic_output(kalibr) as tmp:
             write_kalibr_yaml(tmp, result.kalibr(), topic=data.ros_topic, note=note)
     if json_out:
@@ -141,11 +154,16 @@ def _print(r) -> None:
 
 
 def result_notes(r) -> list[str]:
-    """Which terms the noise model kept, per sensor and axis."""
+    """Which terms the noise model kept, per sensor and axis, and where its fit starts."""
     out = []
     for name in ("gyro", "accel"):
         chosen = ["+".join(f.chosen) for f in r.sensors[name].fits]
         out.append(f"{name} noise model (by BIC, per axis x/y/z): " + " | ".join(chosen))
+    starts = {name: r.sensors[name].fit_start.text() for name in ("gyro", "accel")}
+    if starts["gyro"] == starts["accel"]:
+        out.append(starts["gyro"][0].upper() + starts["gyro"][1:])
+    else:
+        out += [f"{name}: {text}" for name, text in starts.items()]
     return out
 
 

@@ -1,0 +1,155 @@
+"""The noise fit's start when the input does not record its low-pass (a CSV, an imported flight
+log): found from the Allan curve's low-pass peak, checked against simulated truth (the same
+samples as a session that records its DLPF_CFG) and against IEEE Std 952's exponentially
+correlated noise; --dlpf / --bandwidth-hz."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import assert_one_line_error, make_session, run_here
+from scipy import signal
+
+from imucal import mpu6050
+from imucal.algo import allan
+from imucal.algo.noise_model import LOWPASS_PEAK_FACTOR, lowpass_peak
+from imucal.analysis.drift import drift
+from imucal.analysis.drift_settings import DriftSettings
+from imucal.errors import ImucalError
+from imucal.io.load import load_imu
+
+CASES = [(1000, 0), (1000, 1), (1000, 3), (500, 3), (200, 5), (100, 6)]
+"""(rate Hz, DLPF_CFG) of the report (findings T6-4): at 1 kHz with DLPF 3, 500 Hz with 3, 200 Hz
+with 5 and 100 Hz with 6 a CSV's white noise was "≤" 19× below the truth, or 35 % low with an
+invented bias instability."""
+
+TOLERANCE = 0.15
+"""|N/truth − 1| of every axis of both inputs: 120 s at 100 Hz leave the session itself 11 %
+off on one axis (seed 3)."""
+
+
+def _adev(x: np.ndarray, rate: float) -> allan.AllanResult:
+    return allan.oadev([x[:, None]], rate, allan.tau_grid(len(x), rate, "log", 10))
+
+
+@pytest.mark.parametrize("ratio", [4, 12, 24, 100])
+def test_peak_of_a_second_order_lowpass_is_half_its_period(ratio):
+    """The MPU-6050's DLPF (second order; a Butterworth as the simulator has it) sampled at
+    `ratio` × its bandwidth: the Allan curve peaks at ≈ 0.5/bandwidth, so the fit's start
+    (LOWPASS_PEAK_FACTOR × the peak) is ≈ 1/bandwidth, the known-DLPF path's."""
+    rng = np.random.default_rng(ratio)
+    rate, fc = 1000.0, 1000.0 / ratio
+    x = signal.sosfilt(signal.butter(2, fc / (rate / 2), output="sos"), rng.standard_normal(400_000))
+    r = _adev(x, rate)
+    peak = lowpass_peak(r.tau, r.adev[:, 0])
+    assert peak is not None
+    assert 0.35 < peak * fc < 0.65, peak * fc
+    assert 0.7 < LOWPASS_PEAK_FACTOR * peak * fc < 1.3
+
+
+def test_peak_of_exponentially_correlated_noise_is_at_1_89_correlation_times():
+    """IEEE Std 952 annex C: first-order Gauss-Markov noise of correlation time T has its ADEV
+    maximum at τ = 1.89·T."""
+    rng = np.random.default_rng(1)
+    rate, corr_s = 1000.0, 0.02
+    a = math.exp(-1 / (rate * corr_s))
+    x = signal.lfilter([1 - a], [1, -a], rng.standard_normal(1_000_000))
+    r = _adev(x, rate)
+    peak = lowpass_peak(r.tau, r.adev[:, 0])
+    assert peak == pytest.approx(1.89 * corr_s, rel=0.15)
+
+
+def test_white_samples_show_no_lowpass_and_quantisation_is_passed_over():
+    rng = np.random.default_rng(2)
+    white = rng.standard_normal(200_000)
+    r = _adev(white, 100.0)
+    assert lowpass_peak(r.tau, r.adev[:, 0]) is None
+    # a coarse quantiser (slope −1 at the first τ) in front of a filtered signal: the curve
+    # falls, then rises to the filter's peak, which is the one found
+    sos = signal.butter(2, 10 / 500, output="sos")
+    x = signal.sosfilt(sos, rng.standard_normal(400_000)) + rng.uniform(-0.5, 0.5, 400_000) * 0.4
+    r = _adev(x, 1000.0)
+    assert r.adev[1, 0] < r.adev[0, 0]  # it does fall first
+    assert 0.35 < lowpass_peak(r.tau, r.adev[:, 0]) * 10 < 0.65
+
+
+@pytest.fixture(scope="module")
+def pairs(sim_dir):
+    """The report's sessions (static, 120 s, seed 3) and the same samples exported as CSVs."""
+    out = {}
+    for rate, dlpf in CASES:
+        m = make_session(sim_dir, f"lp_{rate}_{dlpf}", scenario="static", seed=3,
+                         duration_s=120.0, rate_hz=float(rate), dlpf_cfg=dlpf)
+        c = m.with_suffix(".csv")
+        if not c.exists():
+            run_here("export", str(m), "-o", str(c))
+        out[rate, dlpf] = m, c
+    return out
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_a_csv_gives_the_sessions_white_noise_and_invents_no_bias_instability(pairs, case):
+    session, csv = pairs[case]
+    m, c = load_imu(session), load_imu(csv)
+    assert m.config.dlpf_cfg == case[1] and (c.config is None or c.config.dlpf_cfg is None)
+    eff = m.truth_params["noise_effective"]
+    rm, rc = drift(m), drift(c)
+    for name in ("gyro", "accel"):
+        truth = eff[f"{name}_noise_density"]
+        for r in (rm, rc):
+            s = r.sensors[name]
+            for f in s.fits:
+                w = f.terms["white"]
+                assert w.value is not None, (case, name, f.chosen, w.note)
+                assert abs(w.value / truth - 1) < TOLERANCE, (case, name, w.value / truth)
+                assert f.terms["bias_instability"].value is None, (case, name, f.chosen)
+                # the fit never starts inside the filter (≥ 0.8/bandwidth)
+                bw = mpu6050.DLPF_TABLE[case[1]][2 if name == "gyro" else 0]
+                assert f.tau_min * bw > 0.8, (case, name, f.tau_min)
+        # the same samples: the CSV's figures are the session's (its τ grid is its own rate's)
+        nm = np.array(rm.sensors[name].term("white"))
+        nc = np.array(rc.sensors[name].term("white"))
+        assert np.allclose(nc, nm, rtol=0.01), (case, name, nc / nm)
+        st = rc.sensors[name].fit_start
+        assert st.source == "adev_peak"
+        assert st.tau_min_s == pytest.approx(1 / mpu6050.DLPF_TABLE[case[1]][2], rel=0.3)
+        assert rm.sensors[name].fit_start.source == "dlpf_cfg"
+
+
+def test_cli_reports_the_fit_start_and_takes_dlpf_or_bandwidth(pairs, tmp_path):
+    session, csv = pairs[1000, 3]
+    out = json.loads(run_here("drift", str(csv), "--json").stdout)
+    for name in ("gyro", "accel"):
+        st = out[name]["fit_tau_min"]
+        assert st["from"] == "adev_peak" and st["bandwidth_hz"] is None
+        assert st["tau_s"] == pytest.approx(LOWPASS_PEAK_FACTOR * st["adev_peak_s"])
+        assert all(v is not None for v in out[name]["noise_density"])
+    ses = json.loads(run_here("drift", str(session), "--json").stdout)
+    assert ses["gyro"]["fit_tau_min"]["from"] == "dlpf_cfg"
+    assert ses["gyro"]["fit_tau_min"]["tau_s"] == pytest.approx(1 / 42.0)
+    given = json.loads(run_here("drift", str(csv), "--json", "--dlpf", "3").stdout)
+    assert given["gyro"]["fit_tau_min"] == {**ses["gyro"]["fit_tau_min"], "from": "--dlpf",
+                                            "adev_peak_s": given["gyro"]["fit_tau_min"]
+                                            ["adev_peak_s"]}
+    assert np.allclose(given["gyro"]["noise_density"], ses["gyro"]["noise_density"], rtol=1e-3)
+    bw = json.loads(run_here("drift", str(csv), "--json", "--bandwidth-hz", "20").stdout)
+    assert bw["gyro"]["fit_tau_min"]["tau_s"] == pytest.approx(0.05)
+    assert bw["gyro"]["fit_tau_min"]["from"] == "--bandwidth-hz"
+    human = run_here("drift", str(csv), "--kalibr", str(tmp_path / "imu.yaml")).stdout
+    assert "the Allan curve peaks at" in " ".join(human.split())
+    assert "low-pass peak" in (tmp_path / "imu.yaml").read_text()
+    assert_one_line_error(run_here("drift", str(session), "--dlpf", "3", check=False),
+                          "records DLPF_CFG 3", "--dlpf")
+    assert_one_line_error(run_here("drift", str(csv), "--bandwidth-hz", "-4", check=False),
+                          "--bandwidth-hz must be")
+    assert_one_line_error(run_here("drift", str(csv), "--dlpf", "7", check=False),
+                          "--dlpf must be 0..6")
+
+
+@pytest.mark.parametrize("kw", [{"bandwidth_hz": 0.0}, {"bandwidth_hz": math.nan},
+                                {"bandwidth_hz": math.inf}, {"dlpf_cfg": -1},
+                                {"dlpf_cfg": 3, "bandwidth_hz": 44.0}])
+def test_settings_refuse_a_bandwidth_that_is_none(kw):
+    with pytest.raises(ImucalError):
+        DriftSettings(**kw)
