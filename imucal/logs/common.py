@@ -530,7 +530,7 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
         rate_s, dur_s, gaps_s = describe_stream(t)
         log.source.samples, log.source.rate_hz = int(t.size), rate_s
         log.source.duration_s, log.source.gaps = dur_s, gaps_s
-    from imucal.io.imu_csv import rate_change_text
+    from imucal.io.rate_change import rate_change_text
 
     changed = rate_change_text(t, log.t_base_ns * 1e-9, clock="log time ")
     if changed:  # read at one rate, the rest would be gaps (docs/conventions.md §3.1)
