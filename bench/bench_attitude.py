@@ -21,7 +21,15 @@ level flight, which nothing in 6 axes observes). Yaw drift: the largest heading 
 the truth over the recording (6 axes have no heading reference). Per simulated case the
 quaternion filter's yaw is also shown run with the simulator's true bias: the floor a bias
 estimate is judged against (the rest of the yaw error: the attitude's own, the gyro's random
-walk and the Earth's rate, which the truth leaves out). Coverage: the share of samples × axes
+walk and the Earth's rate, which the truth leaves out). That truth is not the whole bias the
+gyro carries: the rate random walk (2e-5 rad/s²/√Hz: 0.22 mrad/s 1σ after 120 s) and the
+Earth's rate (≈ 0.05 mrad/s about the vertical) a filter's estimate follows at the still
+start, so VQF can lie below that floor; :func:`whole_bias` adds them (regenerated from the
+simulation), and the per-case table "yaw with the WHOLE bias" gives each method's yaw with
+it — what its integration and correction cost, the bias estimate left out — beside the plain
+gyro integration's (against the truth, and against the truth delayed by the DLPF's group
+delay less half a sample) and the noise-driven 1σ of the heading
+(:func:`noise_yaw_sigma_deg`). Coverage: the share of samples × axes
 after 10 s, and the axes of the final estimate (``fuse --json``'s ``gyro_bias.final`` and
 ``final_sigma``), whose |error| ≤ 2σ. BROAD's truth was the median of gyro − optical rate over
 the trial, itself uncertain by 0.1–1.5 mrad/s (the differentiated optical rate's noise, the
@@ -301,6 +309,26 @@ def _vqf_fixed_yaw_deg(d: ImuData, q_true: np.ndarray, bias: np.ndarray) -> floa
     return _yaw_drift_deg(q, q_true)
 
 
+def _strapdown_floors(d: ImuData, q_true: np.ndarray, bias: np.ndarray
+                      ) -> tuple[float, float]:
+    """The yaw drift of the gyro integration alone with ``bias`` removed, against the truth
+    at each sample's instant and against the truth that instant less the net delay of the
+    samples' attitude: the DLPF's group delay (a second-order Butterworth at the configured
+    gyro bandwidth: √2/(2π·f_c), 5.4 ms at DLPF_CFG 3) less half a sample (each reading is
+    integrated over the interval that ends at it) — what is left with it is the gyro's own
+    noise."""
+    from imucal import mpu6050
+    from imucal.algo import quaternion as quat
+    from imucal.algo.attitude.gyro_integration import strapdown
+
+    q = strapdown(d.gyro, d.t, q_true[0], bias=bias)
+    assert d.truth_params is not None and d.truth_omega is not None
+    bw = mpu6050.DLPF_TABLE[int(d.truth_params["dlpf_cfg"])][2]
+    delay = np.sqrt(2.0) / (2.0 * np.pi * bw) - 0.5 / d.rate_hz
+    late = quat.multiply(q_true, quat.from_rotvec(-d.truth_omega * delay))
+    return _yaw_drift_deg(q, q_true), _yaw_drift_deg(q, late)
+
+
 def noise_yaw_sigma_deg(d: ImuData, rest_s: float) -> float:
     """The heading's 1σ at the end of a recording that any unbiased estimator must have when
     the vertical bias is known only from a still start of ``rest_s`` seconds (level flight:
@@ -369,7 +397,8 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
         rest_s = 0.0 if fr is None or fr[0] != 0 else float(d.t[fr[1] - 1] - d.t[0])
         row["whole"] = (_oracle_yaw_deg(d, q_true, wb), _vqf_fixed_yaw_deg(d, q_true, wb),
                         _oracle_smoother_yaw_deg(d, q_true, wb),
-                        noise_yaw_sigma_deg(d, rest_s) if rest_s > 0 else float("nan"))
+                        noise_yaw_sigma_deg(d, rest_s) if rest_s > 0 else float("nan"),
+                        *_strapdown_floors(d, q_true, wb))
     return row
 
 
@@ -468,16 +497,19 @@ def _print_whole(rows: list[tuple[str, dict]]) -> None:
           "walk and the Earth's rate, which the truth above leaves out and a filter's estimate "
           "follows — VQF's yaw below the true-bias floor is that, not a better integration): "
           "the quaternion filter's, VQF's (its bias estimation off) and the smoother's; the "
-          "rest is the DLPF's delay against the truth's instant, common to all. Beside them "
-          "the noise-driven 1σ of any unbiased estimator (noise_yaw_sigma_deg: the still "
-          "start's mean, the rate and angle random walks, at the end)")
+          "rest is the gyro integration's own (strapdown: the gyro alone, the whole bias "
+          "removed), most of it the DLPF's delay against the truth's instant (strapdown "
+          "against the truth delayed by it, _strapdown_floors). Beside them the noise-driven "
+          "1σ of any unbiased estimator (noise_yaw_sigma_deg: the still start's mean, the rate "
+          "and angle random walks, at the end)")
     print(f"  {'case':28s} {'quaternion':>10s} {'VQF':>7s} {'smoother':>9s} {'off.VQF':>8s}"
-          f"   {'floors: quaternion':>18s} {'VQF':>6s} {'smoother':>9s}   {'noise 1σ':>8s}")
+          f"   {'floors: quaternion':>18s} {'VQF':>6s} {'smoother':>9s} {'strapdown':>9s} "
+          f"{'delayed':>8s}   {'noise 1σ':>8s}")
     for name, row in rows:
-        fq, fv, fs, sg = row["whole"]
+        fq, fv, fs, sg, sd, sl = row["whole"]
         print(f"  {name[:28]:28s} {row['quaternion'][1]:10.2f} {row['vqf'][1]:7.2f} "
               f"{row['smoother'][1]:9.2f} {row['vqf-offline'][1]:8.2f}   {fq:18.2f} {fv:6.2f} "
-              f"{fs:9.2f}   {sg:8.2f}")
+              f"{fs:9.2f} {sd:9.2f} {sl:8.2f}   {sg:8.2f}")
     d = np.array([row["whole"][0] - row["whole"][1] for _, row in rows])
     gap = np.array([row["quaternion"][1] - row["vqf"][1] for _, row in rows])
     sg = np.array([row["whole"][3] for _, row in rows])
