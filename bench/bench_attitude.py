@@ -310,13 +310,16 @@ def _vqf_fixed_yaw_deg(d: ImuData, q_true: np.ndarray, bias: np.ndarray) -> floa
 
 
 def _strapdown_floors(d: ImuData, q_true: np.ndarray, bias: np.ndarray
-                      ) -> tuple[float, float]:
+                      ) -> tuple[float, float, float]:
     """The yaw drift of the gyro integration alone with ``bias`` removed, against the truth
     at each sample's instant and against the truth that instant less the net delay of the
     samples' attitude: the DLPF's group delay (a second-order Butterworth at the configured
     gyro bandwidth: √2/(2π·f_c), 5.4 ms at DLPF_CFG 3) less half a sample (each reading is
     integrated over the interval that ends at it) — what is left with it is the gyro's own
-    noise."""
+    noise; and, against the truth, integrated on the true sample instants (the simulator's
+    ``true_rate_hz``; NaN with gaps) instead of the recording's timebase, the device clock's,
+    which runs up to ±1e-3 off (``host_clock_error``) and scales every integrated angle by
+    that (on a drone's hundreds of degrees of turning, more than a degree of heading)."""
     from imucal import mpu6050
     from imucal.algo import quaternion as quat
     from imucal.algo.attitude.gyro_integration import strapdown
@@ -326,7 +329,11 @@ def _strapdown_floors(d: ImuData, q_true: np.ndarray, bias: np.ndarray
     bw = mpu6050.DLPF_TABLE[int(d.truth_params["dlpf_cfg"])][2]
     delay = np.sqrt(2.0) / (2.0 * np.pi * bw) - 0.5 / d.rate_hz
     late = quat.multiply(q_true, quat.from_rotvec(-d.truth_omega * delay))
-    return _yaw_drift_deg(q, q_true), _yaw_drift_deg(q, late)
+    true_t = float("nan")
+    if not len(d.gaps):
+        t = d.t[0] + np.arange(d.n) / float(d.truth_params["true_rate_hz"])
+        true_t = _yaw_drift_deg(strapdown(d.gyro, t, q_true[0], bias=bias), q_true)
+    return _yaw_drift_deg(q, q_true), _yaw_drift_deg(q, late), true_t
 
 
 def noise_yaw_sigma_deg(d: ImuData, rest_s: float) -> float:
@@ -498,18 +505,19 @@ def _print_whole(rows: list[tuple[str, dict]]) -> None:
           "follows — VQF's yaw below the true-bias floor is that, not a better integration): "
           "the quaternion filter's, VQF's (its bias estimation off) and the smoother's; the "
           "rest is the gyro integration's own (strapdown: the gyro alone, the whole bias "
-          "removed), most of it the DLPF's delay against the truth's instant (strapdown "
-          "against the truth delayed by it, _strapdown_floors). Beside them the noise-driven "
+          "removed), the DLPF's delay against the truth's instant (strapdown against the "
+          "truth delayed by it) and, where turning adds up, the device clock's error (strapdown "
+          "on the true sample instants: _strapdown_floors). Beside them the noise-driven "
           "1σ of any unbiased estimator (noise_yaw_sigma_deg: the still start's mean, the rate "
           "and angle random walks, at the end)")
     print(f"  {'case':28s} {'quaternion':>10s} {'VQF':>7s} {'smoother':>9s} {'off.VQF':>8s}"
           f"   {'floors: quaternion':>18s} {'VQF':>6s} {'smoother':>9s} {'strapdown':>9s} "
-          f"{'delayed':>8s}   {'noise 1σ':>8s}")
+          f"{'delayed':>8s} {'true t':>7s}   {'noise 1σ':>8s}")
     for name, row in rows:
-        fq, fv, fs, sg, sd, sl = row["whole"]
+        fq, fv, fs, sg, sd, sl, st = row["whole"]
         print(f"  {name[:28]:28s} {row['quaternion'][1]:10.2f} {row['vqf'][1]:7.2f} "
               f"{row['smoother'][1]:9.2f} {row['vqf-offline'][1]:8.2f}   {fq:18.2f} {fv:6.2f} "
-              f"{fs:9.2f} {sd:9.2f} {sl:8.2f}   {sg:8.2f}")
+              f"{fs:9.2f} {sd:9.2f} {sl:8.2f} {st:7.2f}   {sg:8.2f}")
     d = np.array([row["whole"][0] - row["whole"][1] for _, row in rows])
     gap = np.array([row["quaternion"][1] - row["vqf"][1] for _, row in rows])
     sg = np.array([row["whole"][3] for _, row in rows])
