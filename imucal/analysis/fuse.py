@@ -22,6 +22,12 @@ from imucal.algo.attitude.complementary import (
     equivalent_time_constant,
     step_cap,
 )
+from imucal.algo.attitude.gaps import (
+    bias_random_walk_rad_s,
+    carried_sigma,
+    hold_heading,
+    yaw_rad,
+)
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
 from imucal.algo.attitude.offline_bias import (
     first_rest,
@@ -33,6 +39,7 @@ from imucal.algo.attitude.offline_bias import (
     still_start,
 )
 from imucal.algo.attitude.quaternion_filter import (
+    QuaternionFilterResult,
     QuaternionFilterSettings,
     filter_blocks,
     run_quaternion_filter,
@@ -250,20 +257,37 @@ def gap_starts(t: np.ndarray, cap_s: float) -> np.ndarray:
     return np.concatenate(found) if found else np.zeros(0, np.int64)
 
 
-def gap_warning(data: ImuData) -> str | None:
+GAP_AFTER = {
+    "gyro": "the gyro method extrapolates the last rate over at most {cap:g} s of it and is "
+            "off by the rest of the rotation from then on",
+    "complementary": "the filter returns to the accelerometer's tilt within its time constant",
+    "compensation": "the filter returns to the accelerometer's tilt within its time constant",
+    "quaternion": "after each gap the filter re-aligns roll and pitch from the accelerometer "
+                  "and keeps its gyro bias; the heading is held across it",
+    "smoother": "after each gap the smoother re-aligns roll and pitch from the accelerometer "
+                "and keeps its gyro bias; the heading is held across it",
+}
+"""What each method does after a gap (:func:`gap_warning`); VQF's as the quaternion filter's."""
+
+
+def gap_warning(data: ImuData, method: str = "") -> str | None:
     """A warning when the samples have a gap longer than :func:`step_cap` (a dropout, a
-    paused log): the rotation across it is not measured. None without such gaps."""
+    paused log): the rotation across it is not measured, and what ``method`` does after it
+    (:data:`GAP_AFTER`; the accelerometer's tilt is the same after a gap: no warning). None
+    without such gaps."""
+    if method == "accel":
+        return None
     t, cap = data.t, step_cap(data.rate_hz)
     starts = gap_starts(t, cap)
     if not len(starts):
         return None
     gaps = t[starts] - t[starts - 1]
     j = int(np.argmax(gaps))
+    after = GAP_AFTER.get("quaternion" if method.startswith("vqf") else method)
     return (f"{len(starts):,} gap(s) in the samples longer than {cap:g} s, the longest "
             f"{gaps[j]:.3g} s after t = {t[starts[j] - 1]:.1f} s: the rotation across a gap is "
-            "not measured, so the attitude after it is uncertain (the gyro method extrapolates "
-            "the last rate; the filters return to the accelerometer's tilt within their time "
-            "constant)")
+            "not measured, so the heading after it is off by the turn made in the gap"
+            + ("" if after is None else f" ({after.format(cap=cap)})"))
 
 
 SMALL_ANGLE_DEG = 30.0
@@ -325,7 +349,7 @@ def input_warnings(data: ImuData, s: FuseSettings) -> list[str]:
     """What the recording itself makes of a method's attitude, whatever its parameter: gaps
     the filters step over, an attitude beyond the method's angle form (:func:`euler_form_warning`),
     samples slower than an MPU-6050 runs. Said by fuse and, for the method it sweeps, by sweep."""
-    out = [w for w in (gap_warning(data), euler_form_warning(data, s)) if w is not None]
+    out = [w for w in (gap_warning(data, s.method), euler_form_warning(data, s)) if w is not None]
     if data.rate_hz < mpu6050.MIN_RATE_HZ:
         out.append(
             f"the samples come at {data.rate_hz:.3g} Hz, below the slowest an MPU-6050 runs "
@@ -377,6 +401,19 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             notes.append(f"started in motion: the attitude starts from the accelerometer "
                          f"averaged over the first {s.tau_s:g} s in the gyro's frame")
         q0 = initial_attitude(a, fs) if acc0 is None else tilt_quaternion(acc0)
+        pieces = gap_pieces(t, step_cap(fs))
+        if len(pieces) > 1:
+            r = _quaternion_pieces(g_in, a, t, fs, s.tau_s, q0, qs, b0, b0_sigma, data.temp,
+                                   acc0, pieces)
+            del g_in
+            notes.append(_pieces_note(len(pieces), fs))
+            bq, sigma = (r.bias, r.bias_sigma) if bias_rows is None else \
+                (r.bias[bias_rows], r.bias_sigma[bias_rows])
+            return _with_rest_bias(FuseResult("quaternion", r.q, bq, notes, sigma,
+                                              _calibration_check(data, b_first),
+                                              bias_rows=bias_rows),
+                                   data, b_rest, b_first is not None or bool(r.rest.any()),
+                                   rest_sigma)
         if bias_rows is None:
             r = run_quaternion_filter(g_in, a, t, q0, qs, b0=b0, b0_sigma=b0_sigma,
                                       temp=data.temp, acc0=acc0)
@@ -394,9 +431,16 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                                data, b_rest, b_first is not None or rested, rest_sigma)
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings, s.method)
-        q, bq, rest, sig = vqf_run(g, a, t, offline=s.offline, bias=b,  # (no N×3 g − b)
-                                   sigma_rows=bias_rows)
-        at_limit = _at_limit_warnings(s.method, bq, math.radians(VQF_BIAS_CLIP_DPS))
+        pieces = gap_pieces(t, step_cap(fs))
+        if len(pieces) > 1:
+            q, bq, rest, sig, inner = _vqf_pieces(g, a, t, s.offline, b, pieces, bias_rows)
+            notes.append(_pieces_note(len(pieces), fs))
+        else:
+            q, bq, rest, sig = vqf_run(g, a, t, offline=s.offline, bias=b,  # (no N×3 g − b)
+                                       sigma_rows=bias_rows)
+            inner = bq
+        at_limit = _at_limit_warnings(s.method, inner, math.radians(VQF_BIAS_CLIP_DPS))
+        del inner
         warnings += at_limit
         # VQF's σ is one value, its worst direction's: given on every axis (the same N×3
         # shape as the other methods' σ; docs/conventions.md §3.5). Its estimate starts at
@@ -423,18 +467,124 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     if len(pieces) == 1:  # the bias at bias_rows only (48 B per sample; issue 19 item 5)
         q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp,
                               bias_rows=bias_rows)
-    else:  # each gap-free piece alone: the rotation across a gap links nothing
-        parts = [smooth(g_in[p], a[p], t[p], fs, settings, with_sigma=True,
-                        temp=None if data.temp is None else data.temp[p]) for p in pieces]
-        q, bq, sigma = (np.concatenate([part[i] for part in parts]) for i in range(3))
-        notes.append(f"smoothed in {len(pieces)} pieces between the gaps longer than "
-                     f"{step_cap(fs):g} s")
+    else:  # each gap-free piece alone, the bias carried across the gaps
+        q, bq, sigma = _smooth_pieces(g_in, a, t, fs, settings, data.temp, pieces)
+        notes.append(_pieces_note(len(pieces), fs))
         if bias_rows is not None:
             bq, sigma = bq[bias_rows], sigma[bias_rows]
     del g_in
     return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
                                       _calibration_check(data, b_first), bias_rows=bias_rows),
                            data, b_rest, b_first is not None, rest_sigma)
+
+
+def _pieces_note(count: int, fs: float) -> str:
+    """The note of a method run piece by piece between the gaps (:func:`gap_pieces`)."""
+    return (f"run in {count} pieces between the gaps longer than {step_cap(fs):g} s: each "
+            "after the first starts from the gyro bias at the end of the one before (its σ "
+            "grown over the gap), its roll and pitch re-aligned from the accelerometer, its "
+            "heading held across the gap")
+
+
+def _quaternion_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float, tau_s: float,
+                       q0: np.ndarray, qs: QuaternionFilterSettings, b0: np.ndarray | None,
+                       b0_sigma: np.ndarray | None, temp: np.ndarray | None,
+                       acc0: np.ndarray | None, pieces: list[slice]) -> QuaternionFilterResult:
+    """The quaternion filter of each gap-free piece (whole-recording arrays): the first from
+    the recording's start (``q0``, ``b0``, ``b0_sigma``, ``acc0``), each after a gap from the
+    bias at the previous piece's end, its σ grown over the gap (:func:`carried_sigma`; a piece
+    that starts still adds its own alignment by inverse variance), its tilt re-aligned from the
+    accelerometer (its first second's mean when still, else the accelerometer of its first
+    ``tau_s`` in the gyro's frame, :func:`start_in_motion`) and its heading held: without, the
+    filter integrated 0.05 s of a gap and took ≈ 6 s to come back from the rotation it missed
+    (session 6, T6-6: 35° after a 0.5 s hole, 10.1° RMSE where 2.8° without it)."""
+    n = len(t)
+    out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
+                                 np.zeros(n, np.bool_), np.zeros(n, np.bool_))
+    walk = bias_random_walk_rad_s(qs.bias_sigma_motion_dps, qs.bias_forgetting_s)
+    for p in pieces:
+        k = p.start
+        if k:
+            b0 = out.bias[k - 1].copy()
+            b0_sigma = carried_sigma(out.bias_sigma[k - 1], float(t[k] - t[k - 1]), walk)
+            gp = g[p] - b0
+            start = still_start(gp, a[p], fs, 1.0)
+            if start is not None:  # the carried bias and the still start's, combined
+                w0, w1 = 1.0 / np.square(b0_sigma), 1.0 / np.square(start.sigma_rad_s)
+                b0 = b0 + w1 * start.bias_rad_s / (w0 + w1)
+                b0_sigma = 1.0 / np.sqrt(w0 + w1)
+                acc0 = None
+                q0 = initial_attitude(a[p], fs)
+            else:
+                acc0 = start_in_motion(gp, a[p], t[p], tau_s)
+                q0 = tilt_quaternion(acc0)
+            q0 = hold_heading(q0[None, :].copy(), yaw_rad(out.q[k - 1]))[0]
+        r = run_quaternion_filter(g[p], a[p], t[p], q0, qs, b0=b0, b0_sigma=b0_sigma,
+                                  temp=None if temp is None else temp[p], acc0=acc0)
+        out.q[p], out.bias[p], out.bias_sigma[p] = r.q, r.bias, r.bias_sigma
+        out.rest[p], out.turning[p] = r.rest, r.turning
+    return out
+
+
+def _vqf_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, offline: bool, b: np.ndarray,
+                pieces: list[slice], sigma_rows: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`vqf_run` (its four results, the bias less ``b``) of each gap-free piece, and
+    VQF's own estimates (N×3: each piece's about the bias it started from, for its limit): each
+    after a gap a fresh VQF, which aligns its tilt to the accelerometer from its first
+    samples, on the gyro less ``b`` and the bias VQF had found at the previous piece's end
+    (VQF's own prior about that: its state cannot be carried across the gap), its heading
+    held across the gap; without, VQF integrated 0.05 s of the gap and took ≈ 6 s to come back
+    from the rotation it missed (session 6, T6-6: 10.7° RMSE where 2.8° without)."""
+    n = len(t)
+    q, bq, rest, sig = np.empty((n, 4)), np.empty((n, 3)), np.zeros(n, bool), np.empty(n)
+    inner = np.empty((n, 3))
+    carried = np.zeros(3)
+    for p in pieces:
+        k = p.start
+        if k:
+            carried = bq[k - 1].copy()
+        if p.stop - k < 2:  # VQF needs two samples for its period: the tilt, the bias held
+            q[p], inner[p], sig[p] = tilt_quaternion(a[p]), 0.0, sig[k - 1]
+            bq[p] = carried
+            hold_heading(q[p], yaw_rad(q[k - 1]))
+            continue
+        q[p], inner[p], rest[p], sig[p] = vqf_run(g[p], a[p], t[p], offline=offline,
+                                                   bias=b + carried)
+        bq[p] = inner[p] + carried
+        if k:
+            hold_heading(q[p], yaw_rad(q[k - 1]))
+    return q, bq, rest, sig if sigma_rows is None else sig[sigma_rows], inner
+
+
+def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
+                   settings: SmootherSettings, temp: np.ndarray | None, pieces: list[slice]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The smoother of each gap-free piece alone (the rotation across a gap links nothing),
+    its attitude, bias and σ (N×4, N×3, N×3): a piece after a gap starts from the bias at the
+    previous piece's end, removed from its gyro, with that bias's σ grown over the gap
+    (:func:`carried_sigma`) as its prior — a gyro bias does not change across a dropout, and a
+    piece without a rest learnt none from a prior at zero (session 6, T6-6: 2.3° → 17.5° on the
+    sample flight with one 0.5 s hole); its heading held across the gap (:func:`hold_heading`)."""
+    n = len(t)
+    q, bq, sigma = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+    qs = settings.bias
+    walk = bias_random_walk_rad_s(qs.bias_sigma_motion_dps, qs.bias_forgetting_s)
+    for p in pieces:
+        k = p.start
+        gp, s_p, b_c = g[p], settings, None
+        if k:
+            b_c = bq[k - 1]
+            s_c = carried_sigma(sigma[k - 1], float(t[k] - t[k - 1]), walk)
+            gp = gp - b_c
+            s_p = replace(settings, bias=replace(qs, bias_sigma_init_dps=math.degrees(
+                float(s_c.max()))))
+        q[p], bq[p], sigma[p] = smooth(gp, a[p], t[p], fs, s_p, with_sigma=True,
+                                       temp=None if temp is None else temp[p])
+        if b_c is not None:
+            bq[p] += b_c
+            hold_heading(q[p], yaw_rad(q[k - 1]))
+    return q, bq, sigma
 
 
 UNCALIBRATED_BIAS_DPS = 20.0

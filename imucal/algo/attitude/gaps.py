@@ -1,0 +1,50 @@
+"""What an attitude method carries across a gap in the samples (a dropout longer than
+:func:`imucal.algo.timebase.step_cap`), where the rotation is not measured.
+
+A gyro's bias does not change across a dropout: the next stretch starts from the bias
+estimated before it, its σ grown by the bias's random walk over the gap's duration
+(:func:`carried_sigma`). The attitude does: roll and pitch are re-aligned from the
+accelerometer after the gap, and the heading (which 6 axes cannot measure) is held — the
+stretch after the gap starts at the last heading before it (:func:`hold_heading`), off by the
+turn about the vertical made during the gap, which nothing measured (docs/conventions.md
+§3.4)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from imucal.algo import quaternion as quat
+
+
+def bias_random_walk_rad_s(sigma_motion_dps: float, forgetting_s: float) -> float:
+    """The bias's random walk, rad/s/√s, that lets it drift by ``sigma_motion_dps`` in
+    ``forgetting_s`` (the quaternion filter's process noise without a temperature,
+    QuaternionFilterSettings.bias_forgetting_s)."""
+    return math.radians(sigma_motion_dps) / math.sqrt(forgetting_s)
+
+
+def carried_sigma(sigma_rad_s: np.ndarray, gap_s: float, random_walk_rad_s: float
+                  ) -> np.ndarray:
+    """The 1σ (3, rad/s) of a bias known to ``sigma_rad_s`` before a gap of ``gap_s``, after
+    it: grown by the random walk ``random_walk_rad_s`` (rad/s/√s) over the gap."""
+    s = np.asarray(sigma_rad_s, float)
+    return np.sqrt(s * s + random_walk_rad_s ** 2 * max(float(gap_s), 0.0))
+
+
+def yaw_rad(q: np.ndarray) -> float:
+    """The heading (ZYX yaw, rad) of one attitude ``q`` (4)."""
+    w, x, y, z = (float(c) for c in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def hold_heading(q: np.ndarray, heading_rad: float) -> np.ndarray:
+    """``q`` (N×4) turned about the world vertical so that its first row's heading is
+    ``heading_rad``: roll and pitch (the inclination) unchanged, the heading's course after
+    the first row the same, in place."""
+    d = 0.5 * (heading_rad - yaw_rad(q[0]))
+    turn = np.array([math.cos(d), 0.0, 0.0, math.sin(d)])
+    for a in range(0, len(q), quat.BLOCK):  # a block's temporaries (issue 19 item 5)
+        q[a:a + quat.BLOCK] = quat.multiply(turn, q[a:a + quat.BLOCK])
+    return q
