@@ -6,6 +6,8 @@ still sensor), and fuse warns of any gap longer than that (tester's F13)."""
 from __future__ import annotations
 
 import dataclasses
+import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +19,13 @@ from imucal.algo.attitude.complementary import (
     complementary_angles_reference,
     step_cap,
 )
-from imucal.analysis.fuse import fuse, gap_warning, inclination_errors_deg
+from imucal.algo.attitude.gaps import (
+    bias_random_walk_rad_s,
+    carried_sigma,
+    hold_heading,
+    yaw_rad,
+)
+from imucal.analysis.fuse import fuse, gap_pieces, gap_warning, inclination_errors_deg
 from imucal.analysis.fuse_settings import fuse_settings
 from imucal.io.imu_data import ImuData
 from imucal.sim.simulator import SimSettings, simulate
@@ -87,3 +95,100 @@ def test_smoother_takes_a_short_piece_after_a_gap(still, tail):
     assert data.truth_q is not None
     e = inclination_errors_deg(r.q, data.truth_q)
     assert e[:-tail].max() < 1.0 and any("pieces" in n for n in r.notes)
+
+
+# ------------------------------------------------------------- the bias carried across gaps
+SAMPLE_FLIGHT = Path(__file__).resolve().parents[1] / "sample_logs" / "flight.mcap"
+
+
+def without_rows(data: ImuData, a: int, z: int) -> ImuData:
+    """``data`` with rows a … z−1 taken out (a dropout of z − a samples: a hole in t)."""
+    keep = np.r_[0:a, z:data.n]
+
+    def cut(x):
+        return None if x is None else x[keep]
+    return dataclasses.replace(data, t=data.t[keep], accel=data.accel[keep],
+                               gyro=data.gyro[keep], temp=cut(data.temp),
+                               truth_q=cut(data.truth_q), truth_omega=cut(data.truth_omega),
+                               saturated=cut(data.saturated))
+
+
+@pytest.fixture(scope="module")
+def flight() -> ImuData:
+    import imucal
+
+    return imucal.load(SAMPLE_FLIGHT)
+
+
+def rmse(r, truth) -> float:
+    e = inclination_errors_deg(r.q, truth)
+    return float(np.sqrt(np.mean(e * e)))
+
+
+@pytest.mark.parametrize("method", ["quaternion", "vqf", "vqf-offline", "smoother"])
+def test_an_uncalibrated_flight_keeps_its_accuracy_across_a_hole(flight, method):
+    """Session 6, T6-6: the sample flight (an uncalibrated board, ≈ 15 deg/s of bias) with a
+    0.5 s hole at t = 15 s. The smoother smoothed the piece after it from a bias of 0 ± 0.5
+    deg/s and never learnt it: 17.5° of inclination RMSE (2.3° without the hole); the
+    quaternion filter and VQF took ≈ 6 s to come back from 35°: 10.1°, 10.7°, 5.8° (offline).
+    The bias carried, the tilt re-aligned: within 10 % of the recording without the hole."""
+    holed = without_rows(flight, 3000, 3100)
+    assert flight.truth_q is not None and holed.truth_q is not None
+    whole = rmse(fuse(flight, fuse_settings(method)), flight.truth_q)
+    r = fuse(holed, fuse_settings(method))
+    got = rmse(r, holed.truth_q)
+    assert got < 1.1 * whole, (got, whole)
+    e = inclination_errors_deg(r.q, holed.truth_q)
+    assert e[3000:3000 + 4 * int(holed.rate_hz)].max() < 8.0  # no 35° after the hole
+    # the heading is held across the hole (the smoother's restarted at 0)
+    _, _, yaw = quat.to_euler(r.q[2999:3001])
+    assert abs(math.remainder(float(yaw[1] - yaw[0]), 2 * math.pi)) < math.radians(2.0)
+    assert any("pieces between the gaps" in n for n in r.notes)
+    assert any("keeps its gyro bias" in w for w in r.warnings)
+    assert not any("return to the accelerometer" in w for w in r.warnings)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_simulated_dropouts_cost_the_smoother_little(tmp_path, seed):
+    """The simulator's own dropouts (``--gaps 3``) on an uncalibrated flight: the smoother
+    gave 9.8° and 19.3° (seeds 1, 2) where 2.8° and 1.8° without them; its bias after the last
+    gap was 0 ± 0.49 deg/s where the board's is ≈ 15 deg/s. Now within 15 % of the gap-free
+    flight, the bias within 5σ (and 0.1 deg/s) of the simulator's."""
+    import imucal
+
+    runs = {}
+    for gaps in (0, 3):
+        path = tmp_path / f"f{gaps}.mcap"
+        simulate(SimSettings(scenario="flight", seed=seed, duration_s=60.0, gaps=gaps)
+                 ).write(path)
+        data = imucal.load(path)
+        assert data.truth_q is not None and data.truth_params is not None
+        runs[gaps] = data, fuse(data, fuse_settings("smoother"))
+    (d0, r0), (d3, r3) = runs[0], runs[3]
+    assert len(gap_pieces(d3.t, step_cap(d3.rate_hz))) > 1
+    assert d3.truth_q is not None and d0.truth_q is not None
+    assert rmse(r3, d3.truth_q) < 1.15 * rmse(r0, d0.truth_q)
+    assert r3.bias is not None and r3.bias_sigma is not None and d3.truth_params is not None
+    err = np.abs(r3.bias[-1] - np.asarray(d3.truth_params["gyro_bias"]))
+    assert np.all(err < np.maximum(5 * r3.bias_sigma[-1], 1e-9)), (err, r3.bias_sigma[-1])
+    assert np.degrees(err).max() < 0.1
+
+
+def test_carried_sigma_grows_by_the_random_walk():
+    walk = bias_random_walk_rad_s(0.1, 100.0)
+    assert walk == pytest.approx(math.radians(0.1) / 10.0)
+    s = carried_sigma(np.array([3e-4, 0.0, 1e-3]), 400.0, walk)
+    np.testing.assert_allclose(s, np.sqrt(np.array([3e-4, 0.0, 1e-3]) ** 2 + walk ** 2 * 400))
+    np.testing.assert_array_equal(carried_sigma(np.ones(3), 0.0, walk), np.ones(3))
+
+
+def test_hold_heading_turns_about_the_vertical_only():
+    rng = np.random.default_rng(5)
+    q = quat.from_euler(rng.uniform(-1, 1, 50), rng.uniform(-1, 1, 50), rng.uniform(-3, 3, 50))
+    held = hold_heading(q.copy(), 2.5)
+    assert yaw_rad(held[0]) == pytest.approx(2.5, abs=1e-12)
+    np.testing.assert_allclose(quat.inclination_error(held, q), 0.0, atol=1e-7)
+    _, _, y0 = quat.to_euler(q)
+    _, _, y1 = quat.to_euler(held)
+    np.testing.assert_allclose(np.remainder(y1 - y0 - (y1[0] - y0[0]) + 1, 2 * np.pi), 1.0,
+                               atol=1e-9)
