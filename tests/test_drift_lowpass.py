@@ -42,7 +42,7 @@ def test_peak_of_a_second_order_lowpass_is_half_its_period(ratio):
     rate, fc = 1000.0, 1000.0 / ratio
     x = signal.sosfilt(signal.butter(2, fc / (rate / 2), output="sos"), rng.standard_normal(400_000))
     r = _adev(x, rate)
-    peak = lowpass_peak(r.tau, r.adev[:, 0])
+    peak = lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0])
     assert peak is not None
     assert 0.35 < peak * fc < 0.65, peak * fc
     assert 0.7 < LOWPASS_PEAK_FACTOR * peak * fc < 1.3
@@ -56,7 +56,7 @@ def test_peak_of_exponentially_correlated_noise_is_at_1_89_correlation_times():
     a = math.exp(-1 / (rate * corr_s))
     x = signal.lfilter([1 - a], [1, -a], rng.standard_normal(1_000_000))
     r = _adev(x, rate)
-    peak = lowpass_peak(r.tau, r.adev[:, 0])
+    peak = lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0])
     assert peak == pytest.approx(1.89 * corr_s, rel=0.15)
 
 
@@ -64,14 +64,46 @@ def test_white_samples_show_no_lowpass_and_quantisation_is_passed_over():
     rng = np.random.default_rng(2)
     white = rng.standard_normal(200_000)
     r = _adev(white, 100.0)
-    assert lowpass_peak(r.tau, r.adev[:, 0]) is None
+    assert lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0]) is None
     # a coarse quantiser (slope −1 at the first τ) in front of a filtered signal: the curve
     # falls, then rises to the filter's peak, which is the one found
     sos = signal.butter(2, 10 / 500, output="sos")
     x = signal.sosfilt(sos, rng.standard_normal(400_000)) + rng.uniform(-0.5, 0.5, 400_000) * 0.4
     r = _adev(x, 1000.0)
     assert r.adev[1, 0] < r.adev[0, 0]  # it does fall first
-    assert 0.35 < lowpass_peak(r.tau, r.adev[:, 0]) * 10 < 0.65
+    assert 0.35 < lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0]) * 10 < 0.65
+
+
+def test_a_short_recordings_wobble_is_not_a_lowpass():
+    """6.5 s of white noise at 200 Hz (PX4's sample_log_small is such a bench log): the long
+    τ have a few degrees of freedom and wobble up now and then; without the significance test
+    a sixth of the axes got a "peak" there and a fit starting near the recording's end."""
+    found = 0
+    for seed in range(40):
+        x = np.random.default_rng(seed).standard_normal((1300, 3))
+        r = allan.oadev([x], 200.0, allan.tau_grid(1300, 200.0, "log", 10))
+        found += sum(lowpass_peak(r.tau, r.adev[:, c], r.edf[:, c]) is not None
+                     for c in range(3))
+    assert found == 0
+
+
+def test_segments_too_short_to_pass_the_filter_are_warned(pairs):
+    """A gappy log whose stretches end inside the low-pass: no terms, and a warning naming
+    where the fit would start and how far the stretches reach (not N from inside the filter)."""
+    from dataclasses import replace
+
+    from imucal.algo.clipped_stats import ClipSettings
+
+    d = load_imu(pairs[1000, 3][1])
+    keep = (np.arange(d.n) % 40) < 30  # 30-sample stretches: τ ≤ 7 ms, the peak at 12 ms
+    n = int(keep.sum())
+    gaps = np.array([[i, 10] for i in range(30, n, 30)], np.int64)
+    cut = replace(d, t=d.t[keep], accel=d.accel[keep], gyro=d.gyro[keep],
+                  temp=None if d.temp is None else d.temp[keep], gaps=gaps)
+    assert max(s.stop - s.start for s in cut.segments()) == 30
+    r = drift(cut, DriftSettings(clip=ClipSettings(window=20)))
+    assert r.sensors["gyro"].term("white") == [None, None, None]
+    assert any("noise terms are not fitted" in w and "record longer" in w for w in r.warnings)
 
 
 @pytest.fixture(scope="module")

@@ -200,29 +200,44 @@ start the known-DLPF path uses; a first-order low-pass (correlation time T) peak
 deficit below the white line is under 3·T/τ."""
 
 
-def lowpass_peak(tau: np.ndarray, adev: np.ndarray) -> float | None:
+def lowpass_peak(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray) -> float | None:
     """τ (s) of the Allan deviation's low-pass peak, or None when the curve shows none.
 
     White noise through a low-pass filter sampled well above the filter's bandwidth has an
     ADEV that rises over the first τ (the samples are smooth: σ ∝ τ while τ is inside the
     filter's correlation time), peaks, and only then falls as τ^−½; fitted from one sample,
     the white term cannot follow it and a flat term is taken instead. The peak is the first
-    local maximum that follows a rise, within τ ≤ ``LOWPASS_SEARCH_MAX_S`` (a fall first —
-    quantisation — and then a rise is passed over; a curve still rising at that τ gives that
-    τ). A curve that falls from its first τ (samples white at their own spacing: a filter
-    near or above the Nyquist frequency, or averaging decimation) gives None."""
+    local maximum that follows a rise, within τ ≤ ``LOWPASS_SEARCH_MAX_S``, whose rise is
+    beyond the curve's own scatter: the peak's lower 95 % confidence limit (from ``edf``, the
+    curve's degrees of freedom) above the value where the rise began — a short recording's
+    long τ have a few degrees of freedom and wobble; a filter's peak, at short τ, has
+    thousands. (The start's own interval is not used: the degrees of freedom of a rising
+    stretch are a random walk's, about one at one sample.) A fall first —
+    quantisation — and then a rise is passed over to the rise; a curve still rising at the last
+    τ searched gives that τ. A curve that falls from its first τ (samples white at their own
+    spacing: a filter near or above the Nyquist frequency, or averaging decimation) gives
+    None."""
+    from imucal.algo.allan import confidence_interval
+
     tau = np.asarray(tau, float)
     adev = np.asarray(adev, float)
     ok = np.isfinite(adev) & (adev > 0) & (tau <= LOWPASS_SEARCH_MAX_S)
-    t, a = tau[ok], adev[ok]
+    t, a, nu = tau[ok], adev[ok], np.maximum(np.asarray(edf, float)[ok], 1.0)
     if len(t) < 2:
         return None
+    lo = confidence_interval(a, nu, 0.95)[0]
     up = np.diff(a) > 0
-    if not up.any():
-        return None
-    first_up = int(np.argmax(up))
-    down = np.flatnonzero(~up[first_up:])
-    return float(t[first_up + down[0]] if down.size else t[-1])
+    k = 0
+    while k < len(up):
+        if not up[k]:
+            k += 1
+            continue
+        begin = k  # the rise starts at point k and runs while it goes up
+        while k < len(up) and up[k]:
+            k += 1
+        if lo[k] > a[begin]:
+            return float(t[k])
+    return None
 
 
 def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,

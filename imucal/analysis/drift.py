@@ -80,13 +80,14 @@ def _ms(tau_s: float) -> str:
     return f"{tau_s * 1e3:.3g} ms" if tau_s < 1 else f"{tau_s:.3g} s"
 
 
-def fit_start(tau: np.ndarray, adev: np.ndarray, bandwidth_hz: float | None,
+def fit_start(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray, bandwidth_hz: float | None,
               source: str) -> FitStart:
     """The shortest τ of a sensor's noise fit: 1/bandwidth when the low-pass is known (the
     recorded DLPF_CFG, or given), else LOWPASS_PEAK_FACTOR × the Allan curve's low-pass peak
     (the latest of the columns', so that no axis is fitted inside its filter), else 0 — the
     curve falls from one sample."""
-    peaks = [p for c in range(adev.shape[1]) if (p := lowpass_peak(tau, adev[:, c])) is not None]
+    peaks = [p for c in range(adev.shape[1])
+             if (p := lowpass_peak(tau, adev[:, c], edf[:, c])) is not None]
     peak = max(peaks) if peaks else None
     if bandwidth_hz is not None:
         return FitStart(1.0 / bandwidth_hz, source, peak, bandwidth_hz)
@@ -291,6 +292,16 @@ def motion_warning(data: ImuData, factor: float = STILL_FACTOR) -> str | None:
             "MPU-6050's noise floor): drift and noise figures assume a still recording")
 
 
+def _too_short_past_the_filter(name: str, start: FitStart, tau: np.ndarray) -> str:
+    longest = f"{_ms(float(tau[-1]))}" if len(tau) else "no τ"
+    why = ("1/the bandwidth" if start.bandwidth_hz is not None
+           else f"{LOWPASS_PEAK_FACTOR:g}× the τ where its Allan curve peaks, the low-pass")
+    sensor = "accelerometer" if name == "accel" else name
+    return (f"the {sensor}'s noise terms are not fitted: its fit starts at τ = "
+            f"{_ms(start.tau_min_s)} ({why}) and the longest gap-free stretch reaches only "
+            f"τ = {longest}; record longer without gaps")
+
+
 PLAIN_ROWS = 250_000
 """A recording of at most this many samples (42 min at 100 Hz) is analysed by the numpy twins
 of the Allan, clipped-mean and mean/σ kernels (``imucal/_numba.py`` ``plain_below``; the same
@@ -362,10 +373,12 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
                                 grids)
         result, fit_res = res[0], res[-1]
         trust = (max(s.stop - s.start for s in segs) / data.rate_hz) / 10.0
-        start = fit_start(fit_res.tau, fit_res.adev, bandwidth, source)
+        start = fit_start(fit_res.tau, fit_res.adev, fit_res.edf, bandwidth, source)
         nfs = NoiseFitSettings(tau_min_s=start.tau_min_s, tau_trust_s=trust)
         fits = [fit_noise(fit_res.tau, fit_res.adev[:, c], fit_res.edf[:, c], nfs)
                 for c in range(3)]
+        if start.tau_min_s > 0 and not any(f.chosen for f in fits):
+            warnings.append(_too_short_past_the_filter(name, start, fit_res.tau))
         st, sv = _decimate(t_w, est, settings.max_series_points)
         stemp = None if temp_w is None else _decimate(t_w, temp_w[:, None],
                                                       settings.max_series_points)[1][:, 0]
