@@ -69,8 +69,9 @@ _NAN = (np.uint32(ord("n") << 24), np.uint32(ord("a") | ord("n") << 8))
 _INF = (np.uint32(ord("i") << 24), np.uint32(ord("n") | ord("f") << 8))
 
 
-def _two_product(x: np.ndarray, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-    """(hi, lo) with hi + lo = x·y exactly (Dekker's product by Veltkamp splitting)."""
+def two_product(x: np.ndarray, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """(hi, lo) with hi + lo = x·y exactly (Dekker's product by Veltkamp splitting), of
+    arrays or of floats: also compiled, as :mod:`imucal.io.csv_format`'s kernel of it."""
     hi = x * y
     c = 134217729.0 * x
     xh = c - (c - x)
@@ -93,10 +94,10 @@ def _round_scaled(s: np.ndarray, a: np.ndarray, p: np.ndarray | float,
         st, at = s[tie], a[tie]
         pt = p[tie] if isinstance(p, np.ndarray) else p
         dv = divide[tie] if isinstance(divide, np.ndarray) else np.full(tie.size, divide)
-        hi, lo = _two_product(st, pt)  # divide: the sign of a/p − s is that of a − s·p
+        hi, lo = two_product(st, pt)  # divide: the sign of a/p − s is that of a − s·p
         r = at - hi
         err = np.where(r == lo, 0.0, np.where(r > lo, 1.0, -1.0))
-        hi, lo = _two_product(at, pt)
+        hi, lo = two_product(at, pt)
         err = np.where(dv, err, lo + (hi - st))
         f = np.floor(st)
         m[tie] = f + ((err > 0) | ((err == 0) & (np.fmod(f, 2.0) == 1.0)))

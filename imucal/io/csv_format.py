@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from imucal._numba import njit
+from imucal.io.csv_cells import two_product
 
 FIXED6 = 1
 """Column kind: ``%.6f`` (time)."""
@@ -60,18 +61,8 @@ def _ndigits(m):
     return n
 
 
-@njit(cache=True)
-def _two_product(x, y):
-    """(hi, lo) with hi + lo = x·y exactly (Dekker's product by Veltkamp splitting)."""
-    hi = x * y
-    c = 134217729.0 * x
-    xh = c - (c - x)
-    xl = x - xh
-    c = 134217729.0 * y
-    yh = c - (c - y)
-    yl = y - yh
-    lo = ((xh * yh - hi) + xh * yl + xl * yh) + xl * yl
-    return hi, lo
+_two_product = njit(cache=True)(two_product)
+"""(hi, lo) with hi + lo = x·y exactly: :func:`imucal.io.csv_cells.two_product` compiled."""
 
 
 @njit(cache=True)
