@@ -224,9 +224,7 @@ def record(source, path: Path, duration: float | None = None,
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
     finally:
-        _drain(source, rec)
-        source.close()
-        rec.close()
+        _finish(source, rec)
     return rec.stats
 
 
@@ -247,12 +245,16 @@ def within_duration(ch: Chunk, first_dev_us: int | None, duration_s: float,
                  ch.events), True
 
 
-def _drain(source, rec: Recorder) -> None:
-    """What a source held back to judge against the next sample (text lines), at the end."""
+def _finish(source, rec: Recorder) -> None:
+    """However a recording ends (:func:`record`, :func:`guided`): what the source held back
+    to judge against the next sample (text lines) recorded, the source closed and the file
+    closed valid."""
     tail = getattr(source, "flush", None)
     ch = tail() if tail is not None else None
     if ch is not None:
         rec.add(ch)
+    source.close()
+    rec.close()
 
 
 SIX = [("z up", (0, 0, 1)), ("z down", (0, 0, -1)), ("x up", (1, 0, 0)), ("x down", (-1, 0, 0)),
@@ -326,9 +328,7 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
     finally:
-        _drain(source, rec)
-        source.close()
-        rec.close()
+        _finish(source, rec)
     return rec.stats
 
 
