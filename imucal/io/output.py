@@ -91,6 +91,16 @@ _SNIFF_ROWS = 20
 _FIXED6 = re.compile(r"-?[0-9]+\.[0-9]{6}")
 
 
+def _head(path: str | Path) -> bytes | None:
+    """The first :data:`_SNIFF_BYTES` of the file at ``path`` (None when it cannot be read):
+    what :func:`csv_table_kind` and :func:`imucal_wrote` judge a file by."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(_SNIFF_BYTES)
+    except OSError:
+        return None
+
+
 def csv_table_kind(path: str | Path) -> tuple[str, bool] | None:
     """(:data:`SAMPLES_CSV` or :data:`ATTITUDE_CSV`, whether imucal wrote it) for a file whose
     header row names IMU samples or attitudes, by its content (any name); None for any other
@@ -99,10 +109,8 @@ def csv_table_kind(path: str | Path) -> tuple[str, bool] | None:
     finite): a file whose first rows are all in that form is one imucal wrote. Reads 64 KiB."""
     from imucal.io.imu_csv import FRD_REQUIRED, REQUIRED
 
-    try:
-        with open(path, "rb") as f:
-            head = f.read(_SNIFF_BYTES)
-    except OSError:
+    head = _head(path)
+    if head is None:
         return None
     text = head.decode("utf-8", errors="replace")  # a character the read cut is not a reason
     lines = text.split("\n")  # to leave a recording unprotected
@@ -163,10 +171,8 @@ def imucal_wrote(path: str | Path) -> bool:
     comment lines name imucal (``tempcal --ardupilot`` / ``--px4``, ``drift --kalibr``), an HTML
     report (``<title>imucal …``), a report's ``--summary`` or a batch's summary CSV (their
     header). CSVs of samples and attitudes are :func:`csv_table_kind`'s. Reads 64 KiB."""
-    try:
-        with open(path, "rb") as f:
-            head = f.read(_SNIFF_BYTES)
-    except OSError:
+    head = _head(path)
+    if head is None:
         return False
     if _OWN_JSON.match(head) or head.startswith(_OWN_CSV_HEADERS):
         return True
