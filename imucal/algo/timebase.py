@@ -155,3 +155,151 @@ def _edge(d: np.ndarray, lo: int, hi: int, before: float, after: float) -> int:
     near_after = np.abs(x - np.log(after)) < np.abs(x - np.log(before))
     score = np.concatenate([[0], np.cumsum(np.where(near_after, -1, 1))])  # before-like − after-like
     return lo + int(np.argmax(score))
+
+
+QUANTUM_PERIOD_RANGE = (0.9, 1.0)
+"""Mean step / quantum of timestamps whose resolution is the sample period (:func:`quantised_timebase`):
+a clock a little fast for its stamps' resolution (an MPU-6050 within 10 % of a 1 kHz rate
+stamped by ``millis()``), so that two samples now and then share a stamp."""
+QUANTUM_TOLERANCE = 0.01
+"""How near an integer number of quanta every step must be (a decimal number's binary error,
+not a clock's jitter)."""
+BAND_QUANTA = 1.5
+"""The widest band about a straight line (in quanta) that holds the stamps of evenly spaced
+rows: a regular clock's instants quantised (floor or round) lie in a band one quantum wide;
+half a quantum more allows for the stamping's own jitter (a stamp taken when the sample is
+read, a tie rounded either way). A sample dropped mid-way widens it to about two quanta, a
+gap to its length."""
+NET_REPEATS_MIN = 3
+"""The fewest quanta the clock must fall behind its stamps over the file (rows − 1 − span / q:
+the repeats a regular clock makes, less the longer steps jitter pairs with them) for the
+line to place every sample: with one such repeat the stamps allow lines a sample apart at
+the ends; from three the instants are within a quarter of a sample peak to peak (simulated
+floor and round quantisation, 1000–50 000 rows, clocks 0.01–9 % fast, stamp jitter up to
+0.2 quantum; about 0.8 / this number of a sample)."""
+COARSER, GAP, FEW, STRAY = "coarser", "gap", "few", "stray"
+""":attr:`QuantisedTime.why_not`: stamps more than one sample apart (``%.2f`` at 200 Hz); a step
+of more than two quanta (samples missing, which such stamps cannot count); the clock fallen
+fewer than :data:`NET_REPEATS_MIN` quanta behind; stamps that no straight line holds within
+:data:`BAND_QUANTA` (a dropped sample, a wandering clock)."""
+
+
+@dataclass(frozen=True)
+class QuantisedTime:
+    """Timestamps whose resolution (``quantum_s``) is about the sample period, so that rows
+    repeat a stamp now and then: :func:`quantised_timebase`."""
+
+    quantum_s: float
+    period_s: float
+    """The sample period, s: the fitted line's slope (when :attr:`t` is None the mean step of
+    at most two quanta: the mean step, a gap's left out)."""
+    repeats: int
+    """Steps of zero (two rows with one stamp)."""
+    first_repeat: int
+    """The first such step: rows ``first_repeat`` and ``first_repeat + 1`` share a stamp."""
+    t: np.ndarray | None
+    """The instants, s (on the stamps' clock), of evenly spaced rows (the straight line of
+    the stamps against the row number), when the stamps fit one (:data:`BAND_QUANTA`); None
+    when they do not (:attr:`why_not`)."""
+    band_s: float
+    """The width of the narrowest band about a straight line that holds every stamp, s."""
+    residual_max_s: float
+    """The largest difference between a stamp and its instant, s."""
+    why_not: str
+    """Why :attr:`t` is None ("" when it is given): :data:`COARSER`, :data:`GAP`,
+    :data:`FEW` or :data:`STRAY`."""
+    why_at: int
+    """The row :attr:`why_not` is about: the first after a gap, the stamp farthest from the
+    least-squares line (−1 when none)."""
+    behind_quanta: int
+    """How many quanta the clock fell behind the stamps over the rows (rows − 1 − span / q,
+    a gap's steps left out)."""
+
+
+def quantised_timebase(t: np.ndarray) -> QuantisedTime | None:
+    """Whether ``t`` (non-decreasing, s) repeats stamps because its resolution is the sample
+    period: every step a whole number of one quantum (to :data:`QUANTUM_TOLERANCE`), the
+    mean step within :data:`QUANTUM_PERIOD_RANGE` of it, and some steps zero. None otherwise
+    (repeats of another kind: duplicated rows). A mean step under the range is a resolution
+    coarser than the sample period (:data:`COARSER`, not reconstructed).
+
+    Quantising a regular clock's instants t₀ + k·P at q (floor or round) puts every stamp
+    within one quantum-wide band about the line t₀ + k·P (below it, or centred). So when a
+    straight line of the stamps against the row number k holds them all within
+    :data:`BAND_QUANTA`, and the clock has fallen at least :data:`NET_REPEATS_MIN` quanta
+    behind the stamps, the rows are taken as consecutive samples and their instants are that
+    line — the least-squares one, as the counter fit does for a session
+    (:func:`fit_timebase`): within a quarter of a sample of the truth peak to peak, plus one
+    constant offset under a quantum (a floor's stamps are early by half of one).
+    A dropped sample shifts the stamps after it by a period against the row number, which
+    no line absorbs; one near either end, or in a file of only a few repeats, may stay
+    inside the band, and each instant is then still within the band of its stamp."""
+    t = np.asarray(t, dtype=np.float64)
+    d = np.diff(t)
+    if d.size < 2 or (d < 0).any():
+        return None
+    zero = d == 0
+    if not zero.any() or zero.all():
+        return None
+    q = float(np.min(d[~zero]))
+    steps = d / q
+    whole = np.rint(steps)
+    if np.abs(steps - whole).max() > QUANTUM_TOLERANCE:
+        return None
+    short = whole <= 2  # (a gap's step is no sample period)
+    period = float(d[short].mean())
+    lo, hi = QUANTUM_PERIOD_RANGE
+    first = int(np.flatnonzero(zero)[0])
+    repeats = int(zero.sum())
+    nan = float("nan")
+    if period >= hi * q:  # zeros beside longer steps: rows duplicated, not a fine clock
+        return None
+    if period < lo * q:
+        return QuantisedTime(q, period, repeats, first, None, nan, nan, COARSER, -1, 0)
+    gap = np.flatnonzero(~short)
+    if gap.size:
+        return QuantisedTime(q, period, repeats, first, None, nan, nan, GAP, int(gap[0]) + 1, 0)
+    behind = int(round(d.size - float(t[-1] - t[0]) / q))
+    if behind < NET_REPEATS_MIN:
+        return QuantisedTime(q, period, repeats, first, None, nan, nan, FEW, -1, behind)
+    k = np.arange(t.size, dtype=np.float64)
+    k -= k.mean()
+    tc = t - t.mean()
+    slope = float(np.dot(k, tc) / np.dot(k, k))
+    band, worst = _band(k, tc, slope, q)
+    if band > BAND_QUANTA * q:
+        return QuantisedTime(q, period, repeats, first, None, band, nan, STRAY, worst, behind)
+    fit = k * slope
+    fit += float(t.mean())
+    return QuantisedTime(q, slope, repeats, first, fit, band, float(np.abs(t - fit).max()),
+                         "", -1, behind)
+
+
+def _band(k: np.ndarray, tc: np.ndarray, slope: float, q: float) -> tuple[float, int]:
+    """The narrowest band's width about a line of ``tc`` (centred) against ``k`` (centred),
+    and the row farthest from the least-squares line (``slope``). The width at a slope is the
+    peak-to-peak residual, a convex function of the slope, minimised by golden-section search
+    within 4 quanta over the rows of the least-squares slope (any line holding the stamps
+    within two quanta is that close to it)."""
+    r = tc - slope * k
+    worst = int(np.argmax(np.abs(r - 0.5 * (r.max() + r.min()))))
+    span = 4.0 * q / max(float(k[-1] - k[0]), 1.0)
+
+    def width(b: float) -> float:
+        res = tc - b * k
+        return float(res.max() - res.min())
+
+    a, z = slope - span, slope + span
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = z - g * (z - a), a + g * (z - a)
+    f1, f2 = width(x1), width(x2)
+    for _ in range(40):
+        if f1 < f2:
+            z, x2, f2 = x2, x1, f1
+            x1 = z - g * (z - a)
+            f1 = width(x1)
+        else:
+            a, x1, f1 = x1, x2, f2
+            x2 = a + g * (z - a)
+            f2 = width(x2)
+    return min(f1, f2, width(slope)), worst

@@ -410,6 +410,71 @@ def check_time(t: np.ndarray, path: Path) -> None:
         )
 
 
+def _sample_instants(t: np.ndarray, path: Path, df: pd.DataFrame
+                     ) -> tuple[np.ndarray, str | None]:
+    """``t``, checked as :func:`check_time` does, and None — except for stamps whose
+    resolution is the sample period (``millis()`` at 1 kHz on a chip running a little fast:
+    now and then two rows share a stamp, :func:`imucal.algo.timebase.quantised_timebase`),
+    which are refused naming that, or, when the stamps are those of evenly spaced samples
+    (within a band 1.5 quanta wide about a straight line against the row number, the clock
+    fallen three quanta or more behind them, no gap), replaced by that line's instants, with
+    the warning saying so (docs/conventions.md §3.1)."""
+    d = np.diff(t)
+    if not d.size or (d > 0).all():
+        return t, None
+    from imucal.algo.timebase import COARSER, FEW, GAP, quantised_timebase
+
+    qt = quantised_timebase(t)
+    if qt is None or _duplicated_rows(df, d):
+        check_time(t, path)
+        return t, None  # (not reached: check_time refuses a step that is not positive)
+    line = qt.first_repeat + 3  # the second of the two rows (the header is line 1)
+    where = f"t repeats at line {line} ({t[qt.first_repeat]:.6g} twice)"
+    q = float(f"{qt.quantum_s:.3g}")  # (a decimal step's binary error off)
+    res = _duration(q)
+    if qt.why_not == COARSER:
+        raise ImucalError(
+            f"{path}: {where}: its resolution ({res}) is coarser than the sample period "
+            f"(≈ {_duration(qt.period_s)}); write t with more decimals (or log micros())")
+    if qt.t is None:
+        i = qt.why_at
+        why = {GAP: lambda: f"a step of {_duration(t[i] - t[i - 1])} at line {i + 2}, samples "
+                            "missing that such stamps cannot count",
+               FEW: lambda: f"the clock falls only {qt.behind_quanta} × {res} behind the "
+                            "stamps over the file, too few repeats to place the rows"}.get(
+            qt.why_not, lambda: f"the stamps stray {_duration(qt.band_s)} from every straight "
+                                f"line against the row number, most at line {i + 2}: a "
+                                "dropped sample?")()
+        raise ImucalError(
+            f"{path}: {where}: its resolution ({res}) is the sample period; log micros() or "
+            f"more decimals (the rows cannot be read as evenly spaced samples: {why})")
+    return qt.t, (
+        f"{path.name}: t repeats at {qt.repeats} line(s) (first line {line}: "
+        f"{t[qt.first_repeat]:.6g} twice): its resolution ({res}) is the sample period, so "
+        f"the rows were read as evenly spaced samples, their instants a straight-line fit of t "
+        f"against the row number ({1.0 / qt.period_s:.6g} Hz, each within "
+        f"{_duration(qt.residual_max_s)} of its stamp); log micros() or more decimals")
+
+
+def _duplicated_rows(df: pd.DataFrame, d: np.ndarray) -> bool:
+    """Every row that repeats its predecessor's t repeats all its fields too: rows written
+    twice (a logger's retry), whatever t's resolution — not samples sharing a stamp."""
+    import pandas as pd
+
+    same = np.flatnonzero(d == 0)
+    a, b = df.iloc[same].to_numpy(), df.iloc[same + 1].to_numpy()
+    return bool(((a == b) | (pd.isna(a) & pd.isna(b))).all())
+
+
+def _duration(seconds: float) -> str:
+    """``1 ms``, ``10 ms``, ``250 µs``, ``2 s``."""
+    if seconds >= 1.0:
+        return f"{seconds:.4g} s"
+    if seconds >= 1e-3:
+        return f"{seconds * 1e3:.4g} ms"
+    return f"{seconds * 1e6:.4g} µs"
+
+
 def gaps_from_time(t: np.ndarray) -> tuple[np.ndarray, float]:
     """(gaps G×2, rate Hz) for timestamps with possible dropouts: an interval longer than 1.5
     median periods is a gap of round(dt/period) − 1 samples."""
@@ -439,7 +504,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     suffix = FRD_SUFFIX if frd else ""
     df, cols, cut = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU", units)
     t = _numeric(df, cols, "t", path)
-    check_time(t, path)
+    t, stepped = _sample_instants(t, path, df)
     check_rate_changes(t, path)
     fa, fg = units.accel_factor(), units.gyro_factor()
     accel = np.stack([_numeric(df, cols, c + suffix, path) for c in ("ax", "ay", "az")],
@@ -451,7 +516,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
         gyro *= _FRD_SIGNS
     has_temp = "temp" in cols and df[cols["temp"]].notna().any()  # an empty column: no temp
     temp = _numeric(df, cols, "temp", path) if has_temp else None
-    warned = [cut] if cut else []
+    warned = [w for w in (cut, stepped) if w]
     if temp is not None:
         hot = check_temperature(temp, path)
         if hot:
