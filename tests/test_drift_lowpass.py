@@ -165,9 +165,16 @@ def test_cli_reports_the_fit_start_and_takes_dlpf_or_bandwidth(pairs, tmp_path):
                                             "adev_peak_s": given["gyro"]["fit_tau_min"]
                                             ["adev_peak_s"]}
     assert np.allclose(given["gyro"]["noise_density"], ses["gyro"]["noise_density"], rtol=1e-3)
+    assert not [w for w in given["warnings"] if "inside the low-pass" in w]
     bw = json.loads(run_here("drift", str(csv), "--json", "--bandwidth-hz", "20").stdout)
     assert bw["gyro"]["fit_tau_min"]["tau_s"] == pytest.approx(0.05)
     assert bw["gyro"]["fit_tau_min"]["from"] == "--bandwidth-hz"
+    assert not [w for w in bw["warnings"] if "inside the low-pass" in w]
+    # a bandwidth far above the filter the curve shows: used as given, and warned
+    wrong = json.loads(run_here("drift", str(csv), "--json", "--bandwidth-hz", "500").stdout)
+    assert wrong["gyro"]["fit_tau_min"]["tau_s"] == pytest.approx(0.002)
+    inside = [w for w in wrong["warnings"] if "inside the low-pass" in w]
+    assert len(inside) == 2 and "near 41.5 Hz" in " ".join(inside), inside
     human = run_here("drift", str(csv), "--kalibr", str(tmp_path / "imu.yaml")).stdout
     assert "the Allan curve peaks at" in " ".join(human.split())
     assert "low-pass peak" in (tmp_path / "imu.yaml").read_text()

@@ -302,6 +302,23 @@ def _too_short_past_the_filter(name: str, start: FitStart, tau: np.ndarray) -> s
             f"τ = {longest}; record longer without gaps")
 
 
+def _given_start_inside_the_filter(name: str, start: FitStart) -> str | None:
+    """A warning when a --dlpf / --bandwidth-hz starts the fit at less than half the start the
+    Allan curve's own low-pass peak gives: the value is likely wrong (the white noise read
+    inside the filter comes out too low). A recorded DLPF_CFG is a fact and is not checked."""
+    if start.source not in ("--dlpf", "--bandwidth-hz") or start.adev_peak_s is None:
+        return None
+    own = LOWPASS_PEAK_FACTOR * start.adev_peak_s
+    if own <= 2 * start.tau_min_s:
+        return None
+    sensor = "accelerometer" if name == "accel" else name
+    return (f"{start.source} ({start.bandwidth_hz:g} Hz) starts the {sensor}'s noise fit at "
+            f"τ = {_ms(start.tau_min_s)}, inside the low-pass its Allan curve shows (it peaks at "
+            f"{_ms(start.adev_peak_s)}, as a second-order low-pass near "
+            f"{0.5 / start.adev_peak_s:.3g} Hz does): the noise density read there is too low; "
+            "check the value, or leave it out to start past the peak")
+
+
 PLAIN_ROWS = 250_000
 """A recording of at most this many samples (42 min at 100 Hz) is analysed by the numpy twins
 of the Allan, clipped-mean and mean/σ kernels (``imucal/_numba.py`` ``plain_below``; the same
@@ -379,6 +396,9 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
                 for c in range(3)]
         if start.tau_min_s > 0 and not any(f.chosen for f in fits):
             warnings.append(_too_short_past_the_filter(name, start, fit_res.tau))
+        inside = _given_start_inside_the_filter(name, start)
+        if inside:
+            warnings.append(inside)
         st, sv = _decimate(t_w, est, settings.max_series_points)
         stemp = None if temp_w is None else _decimate(t_w, temp_w[:, None],
                                                       settings.max_series_points)[1][:, 0]
