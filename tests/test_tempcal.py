@@ -538,3 +538,25 @@ def test_ardupilot_tclr_learning_records(tmp_path):
              [("ATT", [1000, 0.0, 0.0, 0.0, 0, 0])])
     assert_one_line_error(run_here("tempcal", plain, "--tclr", check=False), "no TCLR records",
                           "drop --tclr")
+
+
+def test_errors_name_the_input_as_given(sim_dir, tmp_path, monkeypatch):
+    """docs/conventions.md §3: an error names the input as the user gave it, a relative path
+    relative (session 6 T6-12: tempcal named it by its base name)."""
+    import shutil
+
+    from test_logs import _df_file
+
+    still = make_session(sim_dir, "tc_still", scenario="static", seed=4, duration_s=60.0)
+    (tmp_path / "drawer").mkdir()
+    shutil.copy(still, tmp_path / "drawer" / "warm.mcap")
+    t = np.arange(20.0, 23.0, 0.5)  # TCLR bins over 2.5 °C: too small a span
+    recs = [("TCLR", [i * 10**6, 0, s, t[i], 0.0, 0.0, 0.0, 400])
+            for i in range(t.size) for s in (0, 1)]
+    _df_file(tmp_path / "drawer" / "t.bin",
+             {"TCLR": (0x81, "QBBffffI", "TimeUS,I,SType,Temp,X,Y,Z,NSamp")}, recs)
+    monkeypatch.chdir(tmp_path)
+    proc = run_here("tempcal", "drawer/warm.mcap", check=False)
+    assert_one_line_error(proc, "imucal: error: drawer/warm.mcap: the temperature changes")
+    proc = run_here("tempcal", "drawer/t.bin", "--tclr", "--order", "1", check=False)
+    assert_one_line_error(proc, "imucal: error: drawer/t.bin TCLR I=0: the accelerometer")

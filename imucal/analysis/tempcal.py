@@ -242,7 +242,7 @@ def motion_mask(data: ImuData, window_s: float = 1.0) -> np.ndarray:
 
 def check_temperature(data: ImuData, min_span_c: float) -> tuple[np.ndarray, float, float]:
     """The finite temperature channel and its (low, high) range, or a one-line refusal."""
-    what = data.name or "the input"
+    what = data.shown or "the input"  # errors name the input as given (docs/conventions.md §3)
     t = data.temp
     if t is None or not np.any(np.isfinite(t)) or np.nanmax(t) == np.nanmin(t):
         if data.log_info is not None:
@@ -269,7 +269,7 @@ def tempcal(data: ImuData, settings: TempcalSettings = DEFAULT_TEMPCAL,
     """Fit bias(T) per axis from a still recording through a temperature change; with
     ``static`` (a multi-position calibration) the model extends it, at its temperature."""
     validate(settings)
-    what = data.name or "the input"
+    what = data.shown or "the input"  # errors name the input as given (docs/conventions.md §3)
     temp, lo, hi = check_temperature(data, settings.min_span_c)
     moving = motion_mask(data, settings.motion_window_s)
     warnings: list[str] = []
@@ -335,7 +335,8 @@ def tempcal(data: ImuData, settings: TempcalSettings = DEFAULT_TEMPCAL,
     duration_min = max(data.duration_s / 60.0, 1e-9)
     first, last = np.flatnonzero(np.isfinite(ts))[[0, -1]]
     result = TempcalResult(
-        source=what, settings=settings, accel=accel, gyro=gyro, reference_temperature_c=float(ref),
+        source=data.name or "the input", settings=settings, accel=accel, gyro=gyro,
+        reference_temperature_c=float(ref),
         span_c=bins.t_max_c - bins.t_min_c, temperature_range_c=(lo, hi),
         rise_rate_c_per_min=float((ts[last] - ts[first]) / duration_min),
         samples_used=int(keep.sum()), motion_s=float(moving.sum() / data.rate_hz),
@@ -399,10 +400,11 @@ def tempcal_from_bins(accel: tuple[np.ndarray, np.ndarray, np.ndarray],
                       gyro: tuple[np.ndarray, np.ndarray, np.ndarray], source: str,
                       settings: TempcalSettings = DEFAULT_TEMPCAL,
                       static: Calibration | None = None,
-                      static_json: dict | None = None) -> TempcalResult:
+                      static_json: dict | None = None, shown: str = "") -> TempcalResult:
     """bias(T) from bins already averaged (ArduPilot's TCLR learning records): each sensor
     (temperature °C, N×3 value in the sensor frame, samples per bin). The bins are fitted as
-    :func:`tempcal` fits its own (robust, order by leave-one-out error)."""
+    :func:`tempcal` fits its own (robust, order by leave-one-out error). ``source`` is what
+    the outputs record; ``shown`` (default ``source``) what errors name: the input as given."""
     from imucal.algo.temperature_model import TemperatureBins
 
     validate(settings)
@@ -413,11 +415,11 @@ def tempcal_from_bins(accel: tuple[np.ndarray, np.ndarray, np.ndarray],
         t, v, n = t[ok], v[ok], n[ok]
         need = (settings.order or settings.max_order) + 3
         if t.size < need:
-            raise ImucalError(f"{source}: only {t.size} {name} bins (need {need}): let the "
-                              "learning run through a larger temperature rise")
+            raise ImucalError(f"{shown or source}: only {t.size} {name} bins (need {need}): let "
+                              "the learning run through a larger temperature rise")
         if np.ptp(t) < settings.min_span_c:
-            raise ImucalError(f"{source}: the {name} bins span only {np.ptp(t):.1f} °C; tempcal "
-                              f"needs {settings.min_span_c:g} °C: let the learning run longer "
+            raise ImucalError(f"{shown or source}: the {name} bins span only {np.ptp(t):.1f} °C; "
+                              f"tempcal needs {settings.min_span_c:g} °C: let the learning run longer "
                               "(from a colder start)")
         b = TemperatureBins(t, v, np.zeros_like(v), n, float(t.min()), float(t.max()))
         fits.append(fit_temperature_bins(b, TemperatureFitSettings(

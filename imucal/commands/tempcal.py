@@ -140,7 +140,7 @@ def tempcal_cmd(
         inst, a, g = read_tclr(session, imu)
         result = tempcal_from_bins((a.temp_c, a.value, a.count), (g.temp_c, g.value, g.count),
                                    f"{session.name} TCLR I={inst}", settings, static,
-                                   static_json)
+                                   static_json, shown=f"{session} TCLR I={inst}")
         log_accel_id = log_gyro_id = None
         data = None  # the TCLR records are the input: no samples loaded
     else:

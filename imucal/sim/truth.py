@@ -54,7 +54,7 @@ def with_slow_turn(d: ImuData, truth: np.ndarray, rate_dps: float, seconds: floa
     from imucal.algo.attitude.offline_bias import first_rest
 
     if d.truth_q is None:
-        raise ImucalError(f"{d.name}: holds no attitude truth (a simulated session is needed)")
+        raise ImucalError(f"{d.shown}: holds no attitude truth (a simulated session is needed)")
     fs = d.rate_hz
     n = int(round(seconds * fs))
     tt = np.arange(n) / fs
@@ -66,7 +66,7 @@ def with_slow_turn(d: ImuData, truth: np.ndarray, rate_dps: float, seconds: floa
     body = quat.rotate_inverse(q0, np.stack([0 * w, 0 * w, w], axis=1))
     found = first_rest(d.gyro, d.accel, d.t, fs, strict=True)
     if found is None or found[0] != 0:
-        raise ImucalError(f"{d.name}: does not start still (the turn goes before a still start)")
+        raise ImucalError(f"{d.shown}: does not start still (the turn goes before a still start)")
     k = np.arange(n) % (found[1] - found[0])
     out = dataclasses.replace(
         d, t=np.concatenate([tt, d.t + seconds]), gyro=np.vstack([d.gyro[k] + body, d.gyro]),
