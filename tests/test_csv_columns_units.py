@@ -220,3 +220,22 @@ def test_names_with_other_units_refused(tmp_path, header, needle):
     with pytest.raises(ImucalError) as e:
         read_imu_csv(p)
     assert needle in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("header", ["t [s],ax (m/s^2),ay,az,gx [rad/s],gy,gz",
+                                    "t\tax\tay\taz\tgx\tgy\tgz", "t;ax;ay;az;gx;gy;gz",
+                                    "t ax ay az gx gy gz"])
+def test_such_a_csv_is_a_recording_no_output_replaces(tmp_path, header):
+    """A CSV of samples with units in its names or another separator is a recording as a
+    plain one is (README, "Outputs are safe"): no output replaces it, not even with --force."""
+    from imucal.io.output import SAMPLES_CSV, csv_table_kind
+
+    sep = "\t" if "\t" in header else ";" if ";" in header else " " if "," not in header else ","
+    p = tmp_path / "rec.csv"
+    p.write_text(header + "\n" + sep.join(["0.000000", *["1"] * 6]) + "\n")
+    assert csv_table_kind(p) == (SAMPLES_CSV, False)
+    before = p.read_bytes()
+    proc = run_here("simulate", "static", "--duration", "1", "-o", str(tmp_path / "s.mcap"))
+    proc = run_here("export", str(tmp_path / "s.mcap"), "-o", str(p), "--force", check=False)
+    assert proc.returncode != 0 and p.read_bytes() == before
+    assert_one_line_error(proc, "rec.csv")

@@ -593,13 +593,26 @@ def _frd_header(path: Path) -> bool:
     if not path.is_file() or path.stat().st_size == 0:
         return False
     header = _raw_rows(path, 0)
-    names = set() if header is None else {_bare_name(f) for f in header[1]}
+    names = set() if header is None else {bare_name(f) for f in header[1]}
     return set(FRD_REQUIRED) <= names and not set(REQUIRED[1:]) & names
 
 
-def _bare_name(name: str) -> str:
+def header_fields(header: str) -> list[str]:
+    """A header line's names as :func:`bare_name` gives them, split at commas — or, in a line
+    without one, at the separator :func:`_check_separator` names (semicolons, tabs, spaces):
+    what a CSV of samples is recognised by (imucal.io.output.csv_table_kind), whether or not
+    the reader takes it."""
+    line = header.lstrip("\ufeff")
+    if "," not in line:
+        sep = next((s for s, _ in SEPARATORS if s in line), None)
+        return [bare_name(f) for f in (line.split(sep) if sep else line.split())]
+    return [bare_name(f) for f in line.split(",")]
+
+
+def bare_name(name: str) -> str:
     """A header name, lower case, without a unit it carries (``ax_frd [g]`` → ``ax_frd``):
-    only to tell the FRD columns apart; the unit is checked when the table is read."""
+    to tell the FRD columns apart and to know a CSV of samples (the unit is checked when the
+    table is read)."""
     name = name.strip().lower().lstrip("\ufeff")
     m = _UNIT_IN_NAME.match(name)
     return m["name"] if m else name

@@ -107,7 +107,7 @@ def csv_table_kind(path: str | Path) -> tuple[str, bool] | None:
     file. imucal's CSV writers (docs/conventions.md §3) write the header exactly as the column
     names and every row as t in ``%.6f`` and the rest in ``%.9g`` (empty or nan where not
     finite): a file whose first rows are all in that form is one imucal wrote. Reads 64 KiB."""
-    from imucal.io.imu_csv import FRD_REQUIRED, REQUIRED
+    from imucal.io.imu_csv import FRD_REQUIRED, REQUIRED, header_fields
 
     head = _head(path)
     if head is None:
@@ -121,9 +121,10 @@ def csv_table_kind(path: str | Path) -> tuple[str, bool] | None:
         return None
     header = rows[0].lstrip("\ufeff")
     names = [f.strip().lower() for f in header.split(",")]
-    if set(REQUIRED) <= set(names) or set(FRD_REQUIRED) <= set(names):
+    read_as = set(header_fields(header))  # (units in the names, another separator: a
+    if set(REQUIRED) <= read_as or set(FRD_REQUIRED) <= read_as:  # recording all the same)
         kind = SAMPLES_CSV
-    elif {"t", "qw", "qx", "qy", "qz"} <= set(names):
+    elif {"t", "qw", "qx", "qy", "qz"} <= read_as:
         kind = ATTITUDE_CSV
     else:
         return None
