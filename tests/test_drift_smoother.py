@@ -218,6 +218,37 @@ def test_drift_bias_weighs_down_the_nodes_a_manoeuvre_moves():
         assert rms[4.0] < 0.5 * rms[None], (seed, rms)
 
 
+def test_drift_bias_takes_no_rest_fragments():
+    """A rest detector's fragment of 0.15 s just after a rest (its flicker as a motion starts:
+    BROAD trial 26) is no rest: the node whose interval holds 2.5 s of the real rest and the
+    fragment measures the real rest's mean rate, so the bias there is the truth within
+    0.3 mrad/s and its σ (with the fragment, as before: 3-34 mrad/s off)."""
+    from imucal.algo.attitude.drift_smoother import _rest_runs
+
+    rest = np.zeros(20, bool)
+    rest[0:6] = rest[7:9] = rest[12:19] = True
+    assert _rest_runs(rest, 3) == [(0, 6), (12, 19)]
+    assert _rest_runs(rest, 2) == [(0, 6), (7, 9), (12, 19)]
+    rate = 100.0
+    t, w, _, _ = _tumbling()
+    w[t < 7.0] = 0.0
+    q = strapdown(w, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    accel = _linear_acceleration(t, q, 0)
+    b_true = np.array([0.004, -0.003, 0.005])
+    gyro = w + b_true + np.random.default_rng(1).normal(0, 0.003, w.shape)
+    # the fragment is moving, and is the leftover after the node's five 0.5 s batch blocks
+    # (4.5-7 s), which its rest mean counts and its variance did not
+    frag = (t >= 7.05) & (t < 7.2)
+    rest = (t < 7.0) | frag
+    assert np.abs(w[frag]).max() > 0.05
+    b, sigma, _ = drift_bias(gyro, accel, t, rate, b_true + 0.002, rest, np.zeros(len(t), bool),
+                             3.0, np.full(3, math.radians(0.5)), 0.0)
+    near = (t > 4.5) & (t < 8.0)
+    err = np.abs(b[near] - b_true)
+    assert err.max() < 3e-4, err.max(axis=0)
+    assert np.all(err < 3 * sigma[near])
+
+
 def test_temperature_offset_equals_uniform_filter():
     """The drift smoother's ΔT made for rows on demand (TemperatureOffset: the running sum's
     compiled kernel _box_sums, kept every block) equals ΔT of scipy's uniform_filter1d (mode

@@ -571,11 +571,18 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     J = len(nodes)
     tn = t[nodes]
 
-    # rest measurements: the samples at rest nearer to a node than to its neighbours
+    # rest measurements: the samples at rest nearer to a node than to its neighbours, of
+    # the rests at least rest_min_s long (_rest_runs)
     mid = (nodes[:-1] + nodes[1:] + 1) // 2
     lo, hi = np.concatenate([[0], mid]), np.concatenate([mid, [n]])
-    n_rest = np.array([int(rest[a:z].sum()) for a, z in zip(lo, hi, strict=True)])
-    rest_nodes = np.flatnonzero(n_rest >= max(3, s.rest_min_s * rate_hz))
+    m_rest = max(3, int(math.ceil(s.rest_min_s * rate_hz)))
+    runs = _rest_runs(rest, m_rest)
+    rest_parts: dict[int, tuple[int, int, list[tuple[int, int]]]] = {}
+    for j, (a, z) in enumerate(zip(lo, hi, strict=True)):
+        parts = _parts_in(runs, int(a), int(z))
+        if sum(e - b for b, e in parts) >= m_rest:
+            rest_parts[j] = (int(a), int(z), parts)
+    rest_nodes = sorted(rest_parts)
     # the low-pass of the samples clear of turns (normalised convolution, _lowpass_i): a node
     # measures where at least half its low-pass is such samples, its σ² the recording's over
     # that fraction
@@ -641,15 +648,15 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         P0[3:6, 3:6] = np.diag(np.square(c_sigma0))
         P0[6:, 6:] = np.diag(np.square(prior_p))
         rest_meas: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        for jr in rest_nodes.tolist():
-            sel = np.flatnonzero(rest[lo[jr]:hi[jr]]) + lo[jr]
-            g = w_rows(int(lo[jr]), int(hi[jr]))[sel - lo[jr]]
+        for jr in rest_nodes:
+            a_r, z_r, parts = rest_parts[jr]  # the node's interval, and its rests there
+            sel = np.concatenate([np.arange(b, e) for b, e in parts])
+            g = w_rows(a_r, z_r)[sel - a_r]
             H = np.zeros((3, ns))
             H[:, 3:6] = np.eye(3)
             if i_k is not None:
                 assert d_temp is not None
-                H[:, i_k:i_k + 3] = d_temp.rows(int(lo[jr]), int(hi[jr]))[sel - lo[jr]].mean() \
-                    * np.eye(3)
+                H[:, i_k:i_k + 3] = d_temp.rows(a_r, z_r)[sel - a_r].mean() * np.eye(3)
             rest_meas[jr] = (H, g.mean(axis=0), np.diag(_mean_variance(g, rate_hz,
                                                                       s.rest_block_s)))
         h_acc = np.zeros((2, ns))
@@ -702,6 +709,28 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
 
 Rows = Callable[[int, int], np.ndarray]
 """Rows a … z−1 of an N×3 array, made on demand."""
+
+
+def _rest_runs(rest: np.ndarray, m: int) -> list[tuple[int, int]]:
+    """The runs [a, z) of ``rest`` at least ``m`` samples long: a shorter one is the
+    detector flickering at a motion's edge (BROAD trial 26: pieces of 0.1 s at 44.2 and
+    45.7 s, after its rest, whose rates of 4-14 mrad/s in its last second put a node's rest
+    mean 0.5 mrad/s off, 16σ), not a rest."""
+    return [(a, z) for a, z in _runs(rest) if z - a >= m]
+
+
+def _parts_in(runs: list[tuple[int, int]], lo: int, hi: int) -> list[tuple[int, int]]:
+    """The parts [a, z) of ``runs`` (sorted, disjoint) within [lo, hi), in order."""
+    return [(max(a, lo), min(z, hi)) for a, z in runs if a < hi and z > lo]
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The runs [a, z) of True in ``mask``."""
+    edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
+    starts = ([0] if len(mask) and mask[0] else []) + [int(e) for e in edges if mask[e]]
+    ends = [int(e) for e in edges if not mask[e]] + ([len(mask)] if len(mask) and mask[-1]
+                                                      else [])
+    return list(zip(starts, ends, strict=True))
 
 
 def _pass_whole(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float, tau_s: float,
