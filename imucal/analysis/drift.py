@@ -135,6 +135,13 @@ class DriftResult:
     settings: DriftSettings
     source: str
 
+    def fit_start_lines(self) -> list[str]:
+        """Where each sensor's noise fit starts and why: one line when both start alike."""
+        starts = {name: self.sensors[name].fit_start.text() for name in ("gyro", "accel")}
+        if starts["gyro"] == starts["accel"]:
+            return [starts["gyro"][0].upper() + starts["gyro"][1:]]
+        return [f"{name}: {text}" for name, text in starts.items()]
+
     def kalibr(self) -> dict:
         """Kalibr's IMU noise values: the worst axis of each sensor (continuous time). Never
         None: where the curve does not resolve a term on some axis, the largest of the fitted

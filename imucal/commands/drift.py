@@ -159,12 +159,7 @@ def result_notes(r) -> list[str]:
     for name in ("gyro", "accel"):
         chosen = ["+".join(f.chosen) for f in r.sensors[name].fits]
         out.append(f"{name} noise model (by BIC, per axis x/y/z): " + " | ".join(chosen))
-    starts = {name: r.sensors[name].fit_start.text() for name in ("gyro", "accel")}
-    if starts["gyro"] == starts["accel"]:
-        out.append(starts["gyro"][0].upper() + starts["gyro"][1:])
-    else:
-        out += [f"{name}: {text}" for name, text in starts.items()]
-    return out
+    return out + r.fit_start_lines()
 
 
 def _term_cell(term, scale: float, fmt: str) -> str:

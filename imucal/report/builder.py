@@ -119,6 +119,7 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
            f"{_f(k['gyroscope_noise_density'], '%.3e')} rad/s/√Hz, "
            f"{_f(k['gyroscope_random_walk'], '%.3e')} rad/s²/√Hz; update rate "
            f"{k['update_rate']:.4g} Hz.")
+    s.text("; ".join(result.fit_start_lines()) + ".")
     d = report.add(Section(f"{prefix}drift", "Drift over time and against temperature"))
     svgs = []
     for name in ("gyro", "accel"):
