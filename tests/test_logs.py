@@ -530,7 +530,7 @@ def _ulog_file(path: Path, topics: dict, data: list) -> None:
     path.write_bytes(bytes(out))
 
 
-_DF_STRUCT = {"Q": "Q", "B": "B", "f": "f", "H": "H", "a": "32h", "I": "I", "h": "h"}
+_DF_STRUCT = {"Q": "Q", "B": "B", "f": "f", "H": "H", "a": "32h", "I": "I", "h": "h", "N": "16s"}
 
 
 def _df_file(path: Path, fmts: dict, records: list) -> None:

@@ -116,6 +116,12 @@ class TempcalResult:
     warnings: list[str] = field(default_factory=list)
     truth: dict | None = None
     """Simulated sessions: errors of the fitted change against the simulator's bias(T)."""
+    export_frame: tuple[np.ndarray, np.ndarray] | None = None
+    """(accelerometer, gyro) 3×3 matrices, imucal's sensor frame of the input → of the flight
+    controller's board, where both flight stacks apply their temperature correction; None:
+    the input is in the board frame (see :func:`board_frame`)."""
+    export_refusal: str | None = None
+    """Why the input cannot be brought into the board frame: exports are refused with it."""
 
     @property
     def correction(self) -> TemperatureCorrection:
@@ -125,6 +131,19 @@ class TempcalResult:
     @property
     def valid_range_c(self) -> tuple[float, float]:
         return self.correction.valid_range_c
+
+    def export_correction(self) -> TemperatureCorrection:
+        """The correction for the flight stacks' exports: :attr:`correction` (in the input's
+        frame, as every imucal command reads the input) turned into the board frame."""
+        if self.export_refusal is not None:
+            raise ImucalError(self.export_refusal)
+        tc = self.correction
+        if self.export_frame is None:
+            return tc
+        m_a, m_g = self.export_frame
+        return TemperatureCorrection(replace(tc.accel, coefficients=m_a @ tc.accel.coefficients),
+                                     replace(tc.gyro, coefficients=m_g @ tc.gyro.coefficients),
+                                     tc.reference_temperature_c)
 
     def calibration(self) -> Calibration:
         """The calibration this result makes: the input's static part (or, without one, the
@@ -264,6 +283,91 @@ def check_temperature(data: ImuData, min_span_c: float) -> tuple[np.ndarray, flo
     return t, lo, hi
 
 
+_FRD = np.diag([1.0, -1.0, -1.0])
+"""imucal's sensor frame ↔ FRD (docs/conventions.md §2)."""
+
+
+def _param(meta: dict, name: str, default: float) -> float:
+    try:
+        v = float(meta[f"param.{name}"])
+    except (KeyError, TypeError, ValueError):
+        return default
+    return v if math.isfinite(v) else default
+
+
+def board_frame(data: ImuData) -> tuple[tuple[np.ndarray, np.ndarray] | None, str | None,
+                                        list[str]]:
+    """How a flight log's samples map back into the board frame the flight stacks' temperature
+    corrections work in (docs/temperature-calibration.md, "Frames"): (accelerometer and gyro
+    matrices in imucal's sensor frame, or None for the identity; a refusal for the exports, or
+    None; warnings).
+
+    ArduPilot logs its IMU samples after the driver's rotation, its INS_TCAL correction, the
+    offsets, the scale factors and AHRS_ORIENTATION: v_logged = R·S·(v_board − tcal(T) −
+    offset), so a change with temperature in the board frame is S⁻¹·Rᵀ of the logged one (the
+    constant offset drops out of the change). PX4's sensor_combined is after the thermal
+    compensation, the calibration and SENS_BOARD_ROT; its sensor_accel / sensor_gyro (and the
+    FIFO topics) are the board frame before them, where TC_* apply."""
+    info = data.log_info or {}
+    meta = info.get("metadata") or {}
+    what = data.shown or "the input"
+    warnings: list[str] = []
+    if info.get("format") == "ArduPilot DataFlash":
+        from imucal.algo.rotations import ardupilot_rotation, ardupilot_rotation_name
+
+        inst = int((info.get("source") or {}).get("instance") or 0)
+        n = inst + 1
+        if "param.AHRS_ORIENTATION" not in meta:
+            warnings.append("the log records no AHRS_ORIENTATION: the exports take its IMU "
+                            "samples as the board frame (AHRS_ORIENTATION 0)")
+        code = int(_param(meta, "AHRS_ORIENTATION", 0.0))
+        r = ardupilot_rotation(code)
+        if r is None:
+            return None, (f"{what}: AHRS_ORIENTATION {code} ({ardupilot_rotation_name(code)}) "
+                          "is not a fixed rotation imucal can undo, and ArduPilot logs its IMU "
+                          "samples after it: the exported INS_TCAL/TC_* would be in the wrong "
+                          "frame; record with AHRS_ORIENTATION 0 (or a listed rotation), or "
+                          "drop --ardupilot/--px4"), warnings
+        tag = "" if inst == 0 else str(n)
+        scale = np.array([_param(meta, f"INS_ACC{tag}SCAL_{ax}", 1.0) for ax in "XYZ"])
+        if np.any(scale <= 0):
+            scale = np.ones(3)
+        if str(n) in (meta.get("ins_tcal_active") or "").split(","):
+            warnings.append(f"INS_TCAL{n}_ENABLE was 1 during the log: ArduPilot had already "
+                            "corrected these samples for temperature, so the fit is what its "
+                            "calibration left (a residual), not a calibration; to calibrate "
+                            f"anew record with INS_TCAL{n}_ENABLE 0 (or 2, and use --tclr)")
+        if code == 0 and np.all(scale == 1.0):
+            return None, None, warnings
+        m_a = _FRD @ np.diag(1.0 / scale) @ r.T @ _FRD
+        m_g = _FRD @ r.T @ _FRD
+        parts = []
+        if code != 0:
+            parts.append(f"AHRS_ORIENTATION {code} ({ardupilot_rotation_name(code)}) undone")
+        if np.any(scale != 1.0):
+            parts.append(f"the accelerometer divided by INS_ACC{tag}SCAL "
+                         f"({', '.join(f'{v:g}' for v in scale)})")
+        warnings.append("the log's IMU samples are in the vehicle frame: the exports are "
+                        f"turned into the board frame INS_TCAL/TC_* work in ({'; '.join(parts)})"
+                        "; the calibration file keeps the log's frame")
+        return (m_a, m_g), None, warnings
+    if info.get("format") == "PX4 ULog" and \
+            (info.get("source") or {}).get("topic") == "sensor_combined":
+        rot = int(_param(meta, "SENS_BOARD_ROT", 0.0))
+        tc = [p for p in ("TC_A_ENABLE", "TC_G_ENABLE") if _param(meta, p, 0.0) == 1]
+        if tc:
+            warnings.append(f"{' and '.join(tc)} 1 in the log: PX4 had already corrected "
+                            "sensor_combined for temperature, so the fit is a residual, not a "
+                            "calibration; read --topic sensor_accel (before the thermal "
+                            "compensation)")
+        if rot != 0:
+            return None, (f"{what}: sensor_combined is turned by SENS_BOARD_ROT {rot}, but "
+                          "PX4 and ArduPilot apply a temperature calibration before the board "
+                          "rotation: read --topic sensor_accel (the board frame, where TC_* "
+                          "apply), or drop --ardupilot/--px4"), warnings
+    return None, None, warnings
+
+
 def tempcal(data: ImuData, settings: TempcalSettings = DEFAULT_TEMPCAL,
             static: Calibration | None = None, static_json: dict | None = None) -> TempcalResult:
     """Fit bias(T) per axis from a still recording through a temperature change; with
@@ -342,6 +446,8 @@ def tempcal(data: ImuData, settings: TempcalSettings = DEFAULT_TEMPCAL,
         samples_used=int(keep.sum()), motion_s=float(moving.sum() / data.rate_hz),
         static=static, static_json=static_json, warnings=warnings)
     result.truth = truth_errors(data, result)
+    result.export_frame, result.export_refusal, frame_warnings = board_frame(data)
+    result.warnings += frame_warnings
     return result
 
 

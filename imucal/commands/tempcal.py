@@ -155,6 +155,7 @@ def tempcal_cmd(
     obj = result.to_json()
     if exporting:
         check_export_order(result.accel.orders + result.gyro.orders)
+        exported = result.export_correction()  # in the board frame (refused if it cannot be)
     if output is not None:
         with atomic_output(output) as tmp:
             write_calibration(tmp, obj)
@@ -162,13 +163,13 @@ def tempcal_cmd(
         from imucal.io.ardupilot_params import write_ardupilot_params
 
         with atomic_output(ardupilot) as tmp:
-            write_ardupilot_params(tmp, result.correction, ardupilot_imu, with_caltemp=static is not None,
+            write_ardupilot_params(tmp, exported, ardupilot_imu, with_caltemp=static is not None,
                                    source=result.source)
     if px4 is not None:
         from imucal.io.px4_params import write_px4_params
 
         with atomic_output(px4) as tmp:
-            write_px4_params(tmp, result.correction, px4_instance, px4_accel_id, px4_gyro_id,
+            write_px4_params(tmp, exported, px4_instance, px4_accel_id, px4_gyro_id,
                              source=result.source)
     for w in result.warnings:
         warn(w)

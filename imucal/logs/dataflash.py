@@ -55,7 +55,10 @@ PARAMETERS = ("INS_RAW_LOG_OPT", "INS_LOG_BAT_OPT", "INS_LOG_BAT_MASK", "INS_LOG
               "SCHED_LOOP_RATE", "AHRS_ORIENTATION", "AHRS_EKF_TYPE", "INS_ACCOFFS_X",
               "INS_ACCOFFS_Y", "INS_ACCOFFS_Z", "INS_GYROFFS_X", "INS_GYROFFS_Y", "INS_GYROFFS_Z",
               "INS_ACC_ID", "INS_GYR_ID", "INS_ACC2_ID", "INS_GYR2_ID", "INS_ACC3_ID",
-              "INS_GYR3_ID", "LOG_BITMASK", "FORMAT_VERSION", "AHRS_TRIM_X", "AHRS_TRIM_Y")
+              "INS_GYR3_ID", "LOG_BITMASK", "FORMAT_VERSION", "AHRS_TRIM_X", "AHRS_TRIM_Y",
+              "INS_ACCSCAL_X", "INS_ACCSCAL_Y", "INS_ACCSCAL_Z", "INS_ACC2SCAL_X",
+              "INS_ACC2SCAL_Y", "INS_ACC2SCAL_Z", "INS_ACC3SCAL_X", "INS_ACC3SCAL_Y",
+              "INS_ACC3SCAL_Z", "INS_TCAL1_ENABLE", "INS_TCAL2_ENABLE", "INS_TCAL3_ENABLE")
 
 
 
@@ -707,6 +710,12 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         for p in PARAMETERS:
             if p in last:
                 meta[f"param.{p}"] = parameter_text(last[p])
+        # INS_TCALn_ENABLE 1 in any PARM record: ArduPilot corrected those samples itself
+        active = sorted({int(n[8]) for n, v in zip(names, values, strict=True)
+                         if n in ("INS_TCAL1_ENABLE", "INS_TCAL2_ENABLE", "INS_TCAL3_ENABLE")
+                         and v == 1})
+        if active:
+            meta["ins_tcal_active"] = ",".join(map(str, active))
     elif parm is not None:
         warns.append(f"PARM ({recs.held('PARM')}) cannot be read: no Name text and Value "
                      "number in its FMT record (damaged FMT record?): the log's parameters "

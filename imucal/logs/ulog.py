@@ -47,7 +47,8 @@ RELATIVE_TIMESTAMP_INVALID = 2147483647
 PARAMETERS = ("IMU_GYRO_RATEMAX", "IMU_INTEG_RATE", "IMU_GYRO_CUTOFF", "IMU_ACCEL_CUTOFF",
               "IMU_GYRO_DNF_EN", "SDLOG_PROFILE", "SENS_BOARD_ROT", "SENS_BOARD_X_OFF",
               "SENS_BOARD_Y_OFF", "SENS_BOARD_Z_OFF", "CAL_ACC0_ID", "CAL_GYRO0_ID",
-              "CAL_ACC1_ID", "CAL_GYRO1_ID", "CAL_ACC2_ID", "CAL_GYRO2_ID")
+              "CAL_ACC1_ID", "CAL_GYRO1_ID", "CAL_ACC2_ID", "CAL_GYRO2_ID", "TC_A_ENABLE",
+              "TC_G_ENABLE")
 """Parameters recorded with an import (what shaped the samples)."""
 
 
