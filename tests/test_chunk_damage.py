@@ -46,7 +46,7 @@ def _flip(path, at: int, out) -> None:
 def _only_chunk_damaged(tmp_path) -> Path:
     """A 500-sample session in one chunk, with a bit flipped in the middle of that chunk."""
     path = tmp_path / "one.mcap"
-    with SessionWriter(path, SensorConfig(), chunk_samples=10_000) as w:
+    with SessionWriter(path, SensorConfig(), chunk_samples=10_000, layout="samples") as w:
         w.write_samples(*_samples(500))
     (start, length), = _chunk_offsets(path)
     bad = tmp_path / "bad.mcap"
@@ -106,10 +106,10 @@ def test_writers_chunk_about_a_second_at_the_nominal_rate_or_a_minimum(tmp_path)
                            (float("nan"), 16384)):
         for compression in ("zstd", ""):
             w = SessionWriter(tmp_path / f"r{rate}{compression}.mcap", SensorConfig(rate_hz=rate),
-                              compression=compression)
+                              compression=compression, layout="samples")
             assert w.chunk_samples == expected
             w.close()
-        w = SessionWriter(tmp_path / f"r{rate}.mcap", SensorConfig(rate_hz=rate))
+        w = SessionWriter(tmp_path / f"r{rate}.mcap", SensorConfig(rate_hz=rate), layout="samples")
         assert w.chunk_samples == 16384
         w.close()
 
@@ -146,7 +146,7 @@ def test_a_flipped_bit_in_an_lz4_chunk_costs_one_block_not_the_chunk(tmp_path, m
     raw, counter, dev, log = _samples(n, 1000.0)
     raw[:, 0] = np.random.default_rng(1).integers(-3000, 3000, n)
     path = tmp_path / "s.mcap"
-    with SessionWriter(path, SensorConfig(rate_hz=1000.0)) as w:
+    with SessionWriter(path, SensorConfig(rate_hz=1000.0), layout="samples") as w:
         w.write_samples(raw, counter, dev, log)
     (start, length, k) = _sample_chunks(path)[1]
     assert k == 16384
@@ -182,7 +182,7 @@ def test_a_flipped_bit_in_an_lz4_chunk_costs_one_block_not_the_chunk(tmp_path, m
 def _three_chunks(tmp_path):
     path = tmp_path / "three.mcap"
     data = _samples(3000)
-    with SessionWriter(path, SensorConfig(source="serial"), chunk_samples=1000) as w:
+    with SessionWriter(path, SensorConfig(source="serial"), chunk_samples=1000, layout="samples") as w:
         w.write_samples(*data)
     return path, _sample_chunks(path)
 
@@ -218,7 +218,7 @@ def test_an_undamaged_file_whose_sequence_starts_late_drops_nothing(tmp_path):
     """A file cut out of a longer recording by another tool keeps its sequence numbers: only
     damage makes them count as lost samples."""
     path = tmp_path / "late.mcap"
-    with SessionWriter(path, SensorConfig(), chunk_samples=1000) as w:
+    with SessionWriter(path, SensorConfig(), chunk_samples=1000, layout="samples") as w:
         w._counts[1] = 5000  # as if 5000 messages came before
         w.write_samples(*_samples(2000))
     s = read_session(path)
@@ -318,7 +318,7 @@ def three_lz4_chunks(tmp_path_factory):
     raw, counter, dev, log = _samples(n, 1000.0)
     raw[:, 0] = np.random.default_rng(1).integers(-3000, 3000, n)
     path = tmp_path_factory.mktemp("lz4") / "s.mcap"
-    with SessionWriter(path, SensorConfig(rate_hz=1000.0)) as w:
+    with SessionWriter(path, SensorConfig(rate_hz=1000.0), layout="samples") as w:
         w.write_samples(raw, counter, dev, log)
     return path, path.read_bytes(), raw, _sample_chunks(path)
 

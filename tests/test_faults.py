@@ -173,7 +173,7 @@ class Written:
         self.path = directory / f"w{compression or 'none'}{chunk}.mcap"
         with SessionWriter(self.path, SensorConfig(source="serial"), with_truth=True,
                            truth_params={"gravity": 9.81}, compression=compression,
-                           chunk_samples=chunk) as w:
+                           chunk_samples=chunk, layout="samples") as w:
             w.write_samples(self.raw, self.counter, self.dev, self.log)
             w.write_truth(self.counter, self.q, self.omega, self.log)
             w.write_pose(Pose(0, 10, 400, "z up", [0.0, 0.0, 1.0]), int(self.log[10]))
@@ -328,7 +328,7 @@ def test_bit_flips_never_yield_unwritten_samples_and_repair_keeps_good_chunks(
         assert_keeps_undamaged_chunks(written, s, flips, len(written.data))
         assert_keeps_sound_blocks(written, s, flips)
         fixed = tmp_path / "fixed.mcap"
-        write_session(fixed, s)
+        write_session(fixed, s, layout="samples")
         again = read_session(fixed)
         assert not again.truncated and np.array_equal(again.raw, s.raw)
 
@@ -360,7 +360,8 @@ def _small_session(path: Path, **kw) -> Written:
     raw = np.arange(7000, dtype=np.int16).reshape(1000, 7)
     counter = np.arange(1000, dtype=np.uint32)
     t = np.arange(1000, dtype=np.uint64) * 10_000
-    with SessionWriter(path, kw.pop("config", SensorConfig()), chunk_samples=200, **kw) as w:
+    with SessionWriter(path, kw.pop("config", SensorConfig()), chunk_samples=200,
+                       layout="samples", **kw) as w:
         w.write_samples(raw, counter, t, t + 1)
     return raw
 
@@ -423,7 +424,7 @@ def test_damaged_metadata_is_a_clear_error_or_left_out(tmp_path):
     with pytest.raises(ImucalError, match="accel_range_g = '3'"):
         read_session(p)
     p = tmp_path / "truth.mcap"
-    with SessionWriter(p, SensorConfig()) as w:
+    with SessionWriter(p, SensorConfig(), layout="samples") as w:
         w._write_metadata(ss.TRUTH_METADATA, {"gravity": "9.81", "noise": "{not json"})
         w.write_samples(np.zeros((10, 7), np.int16), np.arange(10, dtype=np.uint32),
                         np.arange(10, dtype=np.uint64), np.arange(10, dtype=np.uint64))
@@ -476,13 +477,13 @@ def test_capture_never_replaces_a_recording(tmp_path, capsys):
     assert out.read_bytes() != first and read_session(out).samples > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.mcap"]
     # a capture in progress holds its file locked: another one cannot replace it
-    live = SessionWriter(tmp_path / "live.mcap", SensorConfig())
+    live = SessionWriter(tmp_path / "live.mcap", SensorConfig(), layout="samples")
     try:
         code, _, err = cli(capsys, "capture", "--source", "sim", "--duration", "0.3", "--speed",
                            "20", "-o", tmp_path / "live.mcap", "--force")
         assert code == 2 and "being recorded" in err, err
         with pytest.raises(ImucalError, match="being written"):
-            SessionWriter(tmp_path / "live.mcap", SensorConfig())
+            SessionWriter(tmp_path / "live.mcap", SensorConfig(), layout="samples")
     finally:
         live.close()
 
@@ -507,7 +508,7 @@ def test_user_strings_are_never_rich_markup(tmp_path, capsys):
     d = tmp_path / "a["
     d.mkdir()
     p = d / "]x[bold].mcap"
-    with SessionWriter(p, SensorConfig(host="[/]", note="[red]x")) as w:
+    with SessionWriter(p, SensorConfig(host="[/]", note="[red]x"), layout="samples") as w:
         n = 3000
         rng = np.random.default_rng(0)
         still = np.array([[0, 0, 16384, 0, 0, 0, 0]]) + rng.integers(-20, 20, (n, 7))

@@ -36,7 +36,7 @@ def _write(path: Path, n: int = 3000, close: bool = True) -> np.ndarray:
     raw = rng.integers(-3000, 3000, (n, 7)).astype(np.int16)
     counter = np.arange(n, dtype=np.uint32)
     t = np.arange(n, dtype=np.uint64) * 5_000_000 + 1_700_000_000_000_000_000
-    w = SessionWriter(path, CONFIG, truth_params=TRUTH, with_truth=True, chunk_samples=1000)
+    w = SessionWriter(path, CONFIG, truth_params=TRUTH, with_truth=True, chunk_samples=1000, layout="samples")
     for i in range(0, n, 500):  # as a capture or the simulator feeds it
         s = slice(i, i + 500)
         w.write_samples(raw[s], counter[s], counter[s].astype(np.uint64) * 5000, t[s])

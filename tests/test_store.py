@@ -36,7 +36,7 @@ def test_round_trip_is_bit_exact(tmp_path, compression):
     omega = np.random.default_rng(2).normal(size=(n, 3))
     path = tmp_path / "s.mcap"
     with SessionWriter(path, cfg, truth_params={"gravity": 9.81, "m": [[1, 2], [3, 4]]},
-                       with_truth=True, compression=compression, chunk_samples=4096) as w:
+                       with_truth=True, compression=compression, chunk_samples=4096, layout="samples") as w:
         for a in range(0, n, 7777):  # uneven pieces, as a live capture delivers them
             s = slice(a, a + 7777)
             w.write_samples(raw[s], counter[s], dev[s], log[s])
@@ -93,13 +93,16 @@ def test_reads_files_written_by_the_mcap_library(tmp_path):
     assert s.compression == "zstd"
 
 
-def test_messages_decode_with_ros2_tools(flight_session):
-    """Foxglove / ROS 2 readers decode every field from the ros2msg schema and CDR payload."""
+def test_messages_decode_with_ros2_tools(flight_session, tmp_path):
+    """Foxglove / ROS 2 readers decode every field from the ros2msg schema and CDR payload
+    (the per-sample layout; test_store_blocks.py decodes the block layout)."""
     from mcap_ros2.decoder import DecoderFactory
 
     s = read_session(flight_session)
+    per_sample = tmp_path / "per_sample.mcap"
+    write_session(per_sample, s, layout="samples")
     seen = {}
-    with open(flight_session, "rb") as f:
+    with open(per_sample, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for _sch, ch, _msg, dec in reader.iter_decoded_messages(
                 topics=[ss.SAMPLE_TOPIC, ss.TRUTH_TOPIC]):
@@ -117,7 +120,7 @@ def test_messages_decode_with_ros2_tools(flight_session):
 
 def _write_unclosed(path, n=40_000, chunk=4096):
     raw, counter, dev, log = random_samples(n, seed=9)
-    w = SessionWriter(path, SensorConfig(source="serial"), chunk_samples=chunk)
+    w = SessionWriter(path, SensorConfig(source="serial"), chunk_samples=chunk, layout="samples")
     w.write_samples(raw, counter, dev, log)
     w.flush()
     w.abort()  # the process died: no summary, no footer
@@ -159,7 +162,7 @@ def test_repair_writes_a_complete_file(tmp_path):
         warnings.simplefilter("ignore")
         broken = read_session(path)
     fixed = tmp_path / "fixed.mcap"
-    write_session(fixed, broken)
+    write_session(fixed, broken, layout="samples")
     s = read_session(fixed)
     assert not s.truncated and np.array_equal(s.raw, raw[: broken.samples])
     with open(fixed, "rb") as f:  # indexed: the mcap library finds the summary
@@ -169,7 +172,7 @@ def test_repair_writes_a_complete_file(tmp_path):
 
 def test_corrupt_chunk_is_caught_by_crc(tmp_path):
     path = tmp_path / "flip.mcap"
-    with SessionWriter(path, SensorConfig(), compression="", chunk_samples=1000) as w:
+    with SessionWriter(path, SensorConfig(), compression="", chunk_samples=1000, layout="samples") as w:
         raw, counter, dev, log = random_samples(5000)
         w.write_samples(raw, counter, dev, log)
     data = bytearray(path.read_bytes())
@@ -221,7 +224,7 @@ def test_copies_past_the_preallocation_equal_the_reference(tmp_path, monkeypatch
     raw, counter, dev, log = random_samples(n, seed=11)
     path = tmp_path / "p.mcap"
     with SessionWriter(path, SensorConfig(source="serial"), with_truth=True,
-                       chunk_samples=3000) as w:
+                       chunk_samples=3000, layout="samples") as w:
         w.write_samples(raw, counter, dev, log)
         w.write_truth(counter, np.ones((n, 4)), np.zeros((n, 3)), log)
     monkeypatch.setattr(rd._Reader, "capacity_for", lambda self, cid, dtype: capacity)
@@ -243,7 +246,7 @@ def test_runs_before_a_malformed_record_in_a_sound_chunk_are_kept(tmp_path):
     n = 3000
     raw, counter, dev, log = random_samples(n, seed=12)
     path = tmp_path / "m.mcap"
-    w = SessionWriter(path, SensorConfig(source="serial"))
+    w = SessionWriter(path, SensorConfig(source="serial"), layout="samples")
     rec = np.empty(n, ss.SAMPLE_RECORD)
     w._fill_header(rec, SAMPLE_CHANNEL, log)
     p = rec["payload"]
@@ -298,7 +301,7 @@ def test_planned_path_equals_general_path(tmp_path, monkeypatch, compression):
     q = np.random.default_rng(3).normal(size=(n, 4))
     path = tmp_path / "p.mcap"
     with SessionWriter(path, SensorConfig(rate_hz=1000.0), with_truth=True, ros_imu=True,
-                       compression=compression) as w:
+                       compression=compression, layout="samples") as w:
         for a in range(0, n, 9999):
             s = slice(a, a + 9999)
             w.write_samples(raw[s], counter[s], dev[s], log[s])
@@ -326,7 +329,7 @@ def test_planned_path_equals_general_path_on_damage(tmp_path, monkeypatch):
     n = 40_000
     raw, counter, dev, log = random_samples(n, seed=22)
     path = tmp_path / "d.mcap"
-    with SessionWriter(path, SensorConfig(rate_hz=1000.0), with_truth=True) as w:
+    with SessionWriter(path, SensorConfig(rate_hz=1000.0), with_truth=True, layout="samples") as w:
         w.write_samples(raw, counter, dev, log)
         w.write_truth(counter, np.ones((n, 4)), np.zeros((n, 3)), log)
     data = path.read_bytes()

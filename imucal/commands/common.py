@@ -15,7 +15,7 @@ from rich.markup import escape
 from imucal.io.imu_csv import DEFAULT_CSV_UNITS
 from imucal.io.imu_csv import AccelUnit as AccelUnitName
 from imucal.io.imu_csv import GyroUnit as GyroUnitName
-from imucal.session.compression import Compression
+from imucal.session.compression import Compression, Layout
 
 if TYPE_CHECKING:
     from imucal.io.imu_data import ImuData
@@ -282,5 +282,11 @@ def _coverage(data: ImuData, q, name: str, unknown_rows: bool = False) -> None:
         data.load_warnings.append(w)
 
 
-CompressionOption = Annotated[Compression, typer.Option(help="Chunk compression of the session "
-                                                        "file.")]
+CompressionOption = Annotated[Compression | None, typer.Option(
+    help="Chunk compression of the session file [default: zstd for the block layout, lz4 for "
+    "samples].", show_default=False)]
+LayoutOption = Annotated[Layout, typer.Option(
+    help="How the session stores its samples: blocks (a message per chunk holding each field "
+    "as an array, about half the size of the decoded arrays) or samples (a /imu/raw message "
+    "per sample, e.g. to plot its fields in Foxglove; --ros-imu adds per-sample /imu/data to "
+    "either). docs/session-format.md.")]

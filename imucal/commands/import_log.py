@@ -11,6 +11,7 @@ from imucal.commands.common import (
     CompressionOption,
     ImuInstance,
     JsonFlag,
+    LayoutOption,
     LogTopic,
     RosImuFlag,
     load_input,
@@ -19,7 +20,7 @@ from imucal.commands.common import (
     warn,
 )
 from imucal.errors import ImucalError
-from imucal.session.compression import Compression
+from imucal.session.compression import Layout, mcap_compression
 
 LogPath = Annotated[
     Path,
@@ -40,7 +41,8 @@ def import_cmd(
     imu: ImuInstance = None,
     topic: LogTopic = None,
     ros_imu: RosImuFlag = False,
-    compression: CompressionOption = Compression.LZ4,
+    compression: CompressionOption = None,
+    layout: LayoutOption = Layout.BLOCKS,
     json_out: JsonFlag = False,
     force: Annotated[bool, typer.Option(
         "--force", help="Replace an existing session at -o (the old file stays until the new "
@@ -69,7 +71,7 @@ def import_cmd(
                           "CSVs are read directly by every command")
     with atomic_output(output) as tmp:
         res = import_log(data, tmp, ros_imu=ros_imu,
-                         compression=Compression(compression).mcap_name,
+                         compression=mcap_compression(compression), layout=Layout(layout).value,
                          source_file=log.name)
     obj = {"output": str(output), "samples": res.samples, "source": res.source,
            "accel_range_g": res.accel_range_g, "gyro_range_dps": res.gyro_range_dps,

@@ -11,8 +11,9 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from imucal.commands.common import status_console
+from imucal.commands.common import LayoutOption, status_console
 from imucal.errors import ImucalError
+from imucal.session.compression import Layout
 
 
 def repair_cmd(
@@ -23,13 +24,15 @@ def repair_cmd(
     force: Annotated[bool, typer.Option(
         "--force", help="Replace an existing file at -o (the old file stays until the new "
         "one is complete).")] = False,
+    layout: LayoutOption = Layout.BLOCKS,
 ) -> None:
     """Recover a session cut short by a crash, power loss or an unplugged cable, or damaged on
     disk.
 
     Every complete chunk whose CRC checks out is kept — also those after a damaged one — and
     written as a complete, indexed file; a damaged chunk is left out (its samples show as
-    dropped: the repaired file records what was lost, and `imucal info` shows it)."""
+    dropped: the repaired file records what was lost, and `imucal info` shows it). The copy is
+    written in the block layout unless --layout samples (a complete session is converted)."""
     from imucal.io.output import atomic_output, check_outputs, refuse_existing
     from imucal.session.reader import read_session, truncation_reason
     from imucal.session.writer import write_session
@@ -47,7 +50,8 @@ def repair_cmd(
         raise ImucalError(no_samples_reason(
             session, broken, "so there is nothing to repair (nothing was written)"))
     with atomic_output(output) as tmp:
-        write_session(tmp, session, extra_metadata=repair_metadata(session, broken.name))
+        write_session(tmp, session, extra_metadata=repair_metadata(session, broken.name),
+                      layout=Layout(layout).value)
     name, out = escape(broken.name), escape(str(output))
     say = status_console(output)
     if session.truncated:
@@ -61,8 +65,8 @@ def repair_cmd(
             f"{'; lost ' + escape(lost) + ' (recorded in the copy)' if lost else ''}; "
             f"wrote {out}")
     else:
-        say.print(f"[green]{name} was complete[/]; wrote an identical session to "
-                      f"{out} ({session.samples:,} samples)")
+        say.print(f"[green]{name} was complete[/]; wrote the same session to {out} "
+                  f"({session.samples:,} samples, {Layout(layout).value} layout)")
 
 
 def refuse_what_repair_does_not_take(path: Path) -> None:

@@ -11,13 +11,14 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from imucal.commands.common import (
     CompressionOption,
+    LayoutOption,
     RosImuFlag,
     err_console,
     progress_shown,
     status_console,
     warn,
 )
-from imucal.session.compression import Compression
+from imucal.session.compression import Layout, mcap_compression
 from imucal.sim.scenarios import Scenario
 
 
@@ -77,7 +78,8 @@ def simulate_cmd(
     scale_tempco: Annotated[float, typer.Option(
         help="warm-up: half-width of the scale factors' temperature coefficient, ppm/°C.")]
     = 0.0,
-    compression: CompressionOption = Compression.LZ4,
+    compression: CompressionOption = None,
+    layout: LayoutOption = Layout.BLOCKS,
     ros_imu: RosImuFlag = False,
     force: Annotated[bool, typer.Option(
         "--force", help="Replace an existing file at -o (the old file stays until the new "
@@ -116,8 +118,9 @@ def simulate_cmd(
                   disable=sim.n_out < PROGRESS_SAMPLES or not progress_shown()) as progress:
         task = progress.add_task(scenario_name, total=sim.n_out)
         with atomic_output(output) as tmp:
-            n = sim.write(tmp, compression=Compression(compression).mcap_name,
-                          progress=lambda k: progress.update(task, completed=k), ros_imu=ros_imu)
+            n = sim.write(tmp, compression=mcap_compression(compression),
+                          progress=lambda k: progress.update(task, completed=k), ros_imu=ros_imu,
+                          layout=Layout(layout).value)
     cfg = sim.config
     status_console(output).print(
         f"[green]wrote[/] {escape(str(output))}: {scenario_name}, {n} samples"

@@ -57,8 +57,8 @@ def counter_from_gaps(n: int, gaps: np.ndarray) -> np.ndarray:
     return gap_counter(n, np.asarray(gaps, np.int64).reshape(-1, 2)).astype(np.uint32)
 
 
-def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = "lz4",
-               source_file: str = "") -> ImportResult:
+def import_log(data, output: Path, *, ros_imu: bool = False, compression: str | None = None,
+               source_file: str = "", layout: str | None = None) -> ImportResult:
     """Write the ImuData of a flight log (``imucal.logs.read_log``) as a session."""
     from imucal.session.writer import SessionWriter
 
@@ -116,7 +116,8 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str = 
                           firmware_version=meta.get("ver_sw", meta.get("firmware", "")),
                           device=f"{board} {info['source']['topic']}".strip(),
                           note=f"imported from {source_file or data.name} ({data.source})")
-    with SessionWriter(output, config, ros_imu=ros_imu, compression=compression) as w:
+    with SessionWriter(output, config, ros_imu=ros_imu, compression=compression,
+                       layout=layout) as w:
         w.add_metadata(IMPORT_METADATA, meta)
         w.write_samples(raw, counter, dev_us, log_ns)
     return ImportResult(output, data.n, ar, gr, err_a, err_g, data.source, meta, clamped)

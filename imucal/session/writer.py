@@ -64,7 +64,7 @@ LAYOUTS = ("samples", "blocks")
 """How samples are stored: one message per sample (``samples``: /imu/raw, /imucal/truth) or
 one message per chunk holding each field as an array (``blocks``: /imu/raw_block,
 /imucal/truth_block); docs/session-format.md, "The block layout"."""
-DEFAULT_LAYOUT = "samples"
+DEFAULT_LAYOUT = "blocks"
 BLOCK_COMPRESSION = "zstd"
 """The block layout's codec: its columns compress to about half the decoded arrays with zstd
 (bench/bench_store.py; docs/session-format.md, "Size")."""

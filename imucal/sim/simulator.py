@@ -675,16 +675,16 @@ class Simulation:
         return acc, gyr
 
     def write(self, path: str | Path, compression: str | None = None, progress=None,
-              ros_imu: bool = False) -> int:
+              ros_imu: bool = False, layout: str | None = None) -> int:
         """Simulate into a session file; returns the number of samples written.
-        ``progress(n)`` is called with the samples done so far."""
-        from imucal.session.writer import DEFAULT_COMPRESSION, SessionWriter
+        ``progress(n)`` is called with the samples done so far; ``compression`` and ``layout``
+        as :class:`~imucal.session.writer.SessionWriter`'s (None: its defaults)."""
+        from imucal.session.writer import SessionWriter
 
         n = 0
         t0_epoch_ns = self.start_ns
         with SessionWriter(path, self.config, truth_params=self.truth_params(), with_truth=True,
-                           ros_imu=ros_imu,
-                           compression=DEFAULT_COMPRESSION if compression is None else compression) as w:
+                           ros_imu=ros_imu, compression=compression, layout=layout) as w:
             for p in self.pose_annotations():
                 w.write_pose(p, t0_epoch_ns + int(p.start_counter / self.true_rate * 1e9))
             for b in self.blocks():
