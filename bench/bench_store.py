@@ -81,16 +81,18 @@ WRITE_CPU: list[float] = []
 """CPU seconds of every write() (this process), beside the wall seconds it returns."""
 
 
-def write(path: Path, arrays: dict, config, compression: str, level: int | None) -> float:
-    """Write a session; returns seconds (and appends the CPU seconds to WRITE_CPU)."""
+def write(path: Path, arrays: dict, config, compression: str | None, level: int | None,
+          layout: str | None = None) -> float:
+    """Write a session (``layout`` None: the default); returns seconds (and appends the CPU
+    seconds to WRITE_CPU)."""
     from imucal.session import records as mr
     from imucal.session.writer import SessionWriter
 
     n = len(arrays["raw"])
     if level is not None:
-        mr.ZSTD_LEVEL = level
+        mr.ZSTD_LEVEL = mr.BLOCK_ZSTD_LEVEL = level
     t0, c0 = time.perf_counter(), time.process_time()
-    with SessionWriter(path, config, compression=compression) as w:
+    with SessionWriter(path, config, compression=compression, layout=layout) as w:
         step = 1_000_000
         for i in range(0, n, step):
             s = slice(i, i + step)
@@ -113,11 +115,17 @@ def build(n: int, path: Path, parquet: Path, npdir: Path) -> tuple[dict, dict, o
     for k, v in arrays.items():
         np.save(npdir / f"{k}.npy", v)
     decoded = sum(a.nbytes for a in arrays.values())
-    from imucal.session.writer import DEFAULT_COMPRESSION
-
-    write_s = write(path, arrays, config, DEFAULT_COMPRESSION, None)
-    return ({"write_s": write_s, "decoded_bytes": decoded, "file_bytes": path.stat().st_size,
+    write_s = write(path, arrays, config, None, None)  # the default: blocks, zstd-3
+    samples_s = write(per_sample(path), arrays, config, None, None, "samples")  # lz4
+    return ({"write_s": write_s, "samples_write_s": samples_s, "decoded_bytes": decoded,
+             "file_bytes": path.stat().st_size,
+             "samples_file_bytes": per_sample(path).stat().st_size,
              "parquet_bytes": parquet.stat().st_size}, arrays, config)
+
+
+def per_sample(path: Path) -> Path:
+    """The same session in the per-sample layout (LZ4), beside the default one."""
+    return path.with_name(path.stem + "_samples.mcap")
 
 
 CHILD = {
@@ -138,7 +146,7 @@ def run(p, pq):
     "imucal-nometa": """
 from imucal.session import integrity
 from imucal.session.reader import read_session
-def _unchecked(name, values):
+def _unchecked(name, values, raw=None):
     return {k: v for k, v in values.items() if k != integrity.METADATA_CRC_KEY}, True
 integrity.unseal = _unchecked
 def run(p, pq):
@@ -154,10 +162,10 @@ def run(p, pq):
     return len(a['counter'])
 """,
     "floor": """
-# The least any reader of these chunks does: read each chunk (offsets from the summary's chunk
-# index) into a buffer it reuses, decompress it into another (block by block, as the reader
-# does: records.decompress_into) and copy its four fields once into preallocated arrays, on 2
-# threads; no CRC, no check of the records, no handling of other records or damage.
+# The least any reader of block chunks does: read each chunk (offsets from the summary's chunk
+# index) into a buffer it reuses, decompress it, view its arrays (schema.decode_block) and copy
+# each once into preallocated arrays, on 2 threads; no CRC, no check of the message header, no
+# handling of other records or damage.
 import threading
 import numpy as np
 from concurrent.futures import ThreadPoolExecutor
@@ -168,28 +176,27 @@ def run(p, pq):
     chunks = [mr.parse_chunk_index(src.read(body, ln)) for op, body, ln
               in mr.iter_records(src, start, src.size - 8 - mr.FOOTER_SIZE)
               if op == mr.OP_CHUNK_INDEX]
-    dt = ss.SAMPLE_RECORD
-    sizes = [mr._U64.unpack_from(src.read(off + 9 + 16, 8))[0] // dt.itemsize
+    fields, head = ss.SAMPLE_BLOCK_FIELDS, ss.MESSAGE_HEADER_SIZE
+    sizes = [ss.block_samples(fields, mr._U64.unpack_from(src.read(off + 9 + 16, 8))[0] - head)
              for off, _ in chunks]
     n = sum(sizes)
     out = {"raw": np.empty((n, 7), "<i2"), "counter": np.empty(n, "<u4"),
            "device_time_us": np.empty(n, "<u8"), "log_time": np.empty(n, "<u8")}
-    dst = {k: a.view(f"V{a.itemsize * (a.shape[1] if a.ndim > 1 else 1)}").reshape(n)
-           for k, a in out.items()}
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
     local = threading.local()
     def one(i):
         off, ln = chunks[i]
         if not hasattr(local, "raw"):
             local.raw = np.empty(max(l for _, l in chunks), np.uint8)
-            local.buf = np.empty(max(sizes) * dt.itemsize, np.uint8)
         ch = mr.parse_chunk(src.read_into(off + 9, ln - 9, local.raw))
-        data = mr.decompress_into(ch.data, ch.compression, ch.uncompressed_size, local.buf)
-        rec = np.frombuffer(data, dt)
-        a, b = starts[i], starts[i] + len(rec)
-        for f, d in dst.items():
-            v = rec[f] if f == "log_time" else rec["payload"][f]
-            d[a:b] = v.view(f"V{v.itemsize * (v.shape[1] if v.ndim > 1 else 1)}").reshape(len(v))
+        data = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
+        cols = ss.decode_block(fields, memoryview(data)[head:])
+        a, b = starts[i], starts[i] + sizes[i]
+        out["counter"][a:b] = cols["counter"]
+        out["device_time_us"][a:b] = cols["device_time_us"]
+        out["log_time"][a:b] = cols["log_time_ns"]
+        for j, name in enumerate(ss.RAW_COLUMNS):
+            out["raw"][a:b, j] = cols[name]
     with ThreadPoolExecutor(2) as pool:
         list(pool.map(one, range(len(chunks))))
     src.close()
@@ -320,7 +327,6 @@ def main() -> None:
         child(kind, path, parquet, int(repeat))
         return
     from imucal.session import records as mr
-    from imucal.session.writer import DEFAULT_COMPRESSION
 
     load0 = os.getloadavg()
     WORK.mkdir(exist_ok=True)
@@ -330,12 +336,15 @@ def main() -> None:
     raw_b = b["decoded_bytes"]
     print(f"session: {n:,} samples (simulated, static, 1 kHz); raw arrays (raw, counter, "
           f"device_time_us, log_time_ns) {raw_b / 1e6:.0f} MB = {raw_b / n:.0f} B/sample")
-    # loads, interleaved so that machine load hits all alike
-    kinds = ["imucal", "imucal-nocrc", "imucal-nometa", "floor", "npload", "parquet"]
+    # loads, interleaved so that machine load hits all alike; "imucal" reads the default
+    # layout (blocks, zstd-3), "samples" the same session in the per-sample layout (lz4)
+    kinds = ["imucal", "samples", "imucal-nocrc", "imucal-nometa", "floor", "npload", "parquet"]
+    where = {k: path for k in kinds} | {"samples": per_sample(path)}
     res: dict[str, list] = {k: [] for k in kinds}
     for _ in range(a.rounds):
         for k in kinds:
-            res[k].append(measure(k, path, parquet, a.repeat))
+            res[k].append(measure("imucal" if k == "samples" else k, where[k], parquet,
+                                  a.repeat))
     best = {k: min(r["best_s"] for r in v) for k, v in res.items()}
     med = {k: float(np.median([r["best_s"] for r in v])) for k, v in res.items()}
     cpu = {k: min(r["cpu_s"] for r in v) for k, v in res.items()}
@@ -345,45 +354,48 @@ def main() -> None:
               f"{cpu[k]:.3f} s, peak extra memory {v[0]['peak_extra_bytes'] / 1e6:.0f} MB "
               f"({v[0]['peak_extra_bytes'] / raw_b:.2f}× decoded)")
     m = None if a.skip_mcap else measure("mcap", path, parquet, 1)
-    # chunk compression: size, write and read speed of each
+    # layouts and codecs: size, write and read speed of each
     levels = [int(x) for x in a.levels.split(",") if x.strip()]
-    default_level = mr.ZSTD_LEVEL
+    default_levels = mr.ZSTD_LEVEL, mr.BLOCK_ZSTD_LEVEL
     # written and loaded codec by codec in interleaved rounds, so machine load hits all alike
-    codecs = [("", None), ("lz4", None)] + [("zstd", lv) for lv in levels]
-    files = [WORK / f"store_{n}_{comp or 'none'}{level or ''}.mcap" for comp, level in codecs]
+    codecs = ([("samples", "lz4", None), ("samples", "zstd", 1), ("blocks", "", None),
+               ("blocks", "lz4", None)] + [("blocks", "zstd", lv) for lv in levels])
+    files = [WORK / f"store_{n}_{lay}_{comp or 'none'}{level or ''}.mcap"
+             for lay, comp, level in codecs]
     WRITE_CPU.clear()
-    write_s = [min(w) for w in zip(*[[write(p, arrays, config, comp, level)
-                                       for p, (comp, level) in zip(files, codecs, strict=True)]
+    write_s = [min(w) for w in zip(*[[write(p, arrays, config, comp, level, lay)
+                                       for p, (lay, comp, level) in zip(files, codecs,
+                                                                        strict=True)]
                                       for _ in range(2)], strict=True)]
     write_cpu = [min(WRITE_CPU[i], WRITE_CPU[i + len(codecs)]) for i in range(len(codecs))]
+    mr.ZSTD_LEVEL, mr.BLOCK_ZSTD_LEVEL = default_levels
     loads = list(zip(*[[measure("imucal", p, parquet, a.repeat) for p in files]
                        for _ in range(a.rounds)], strict=True))
     load_s = [min(r["best_s"] for r in m) for m in loads]
     load_cpu = [min(r["cpu_s"] for r in m) for m in loads]
     table = []
-    for p, (comp, level), ws, wc, ls, lc in zip(files, codecs, write_s, write_cpu, load_s,
-                                                 load_cpu, strict=True):
-        name = (comp or "none") if level is None else f"zstd-{level}"
+    for p, (lay, comp, level), ws, wc, ls, lc in zip(files, codecs, write_s, write_cpu, load_s,
+                                                      load_cpu, strict=True):
+        name = f"{lay} {(comp or 'none') if level is None else f'zstd-{level}'}"
         table.append((name, p.stat().st_size, n / ws, ls, file_parts(p), n / wc, lc))
         p.unlink()
-    mr.ZSTD_LEVEL = default_level
     load1 = os.getloadavg()
 
-    size, pq_size = b["file_bytes"], b["parquet_bytes"]
-    write_rate = max([n / b["write_s"]] + [t[2] for t in table if t[0] == DEFAULT_COMPRESSION])
     print(f"\ntargets (issue 19 item 6, issue 18), load average {load0[0]:.1f} at the start, "
-          f"{load1[0]:.1f} at the end ({os.cpu_count()} cores):")
-    r_load = best["imucal"] / best["npload"]
-    print(f"  load   imucal {best['imucal']:.3f} s vs np.load {best['npload']:.3f} s of the same "
-          f"arrays: {r_load:.2f}× {verdict(r_load, 2.5)}; median of rounds "
-          f"{med['imucal'] / med['npload']:.2f}×")
-    print(f"         CPU (all threads) {cpu['imucal']:.3f} s vs {cpu['npload']:.3f} s: "
-          f"{cpu['imucal'] / cpu['npload']:.2f}× (np.load runs on one core, imucal on two: on "
-          f"an idle 2-core machine the wall ratio is about half this and more)")
-    r_crc = best["imucal"] / best["imucal-nocrc"]
-    print(f"         of which beyond decompressing and one copy (2 threads, no checks: "
+          f"{load1[0]:.1f} at the end ({os.cpu_count()} cores); the default layout (blocks, "
+          f"zstd-{mr.BLOCK_ZSTD_LEVEL}) beside the per-sample one (lz4):")
+    for k, what in (("imucal", "blocks "), ("samples", "samples")):
+        r_load = best[k] / best["npload"]
+        print(f"  load   {what} {best[k]:.3f} s vs np.load {best['npload']:.3f} s of the same "
+              f"arrays: {r_load:.2f}× {verdict(r_load, 2.5)}; median of rounds "
+              f"{med[k] / med['npload']:.2f}×; CPU (all threads) {cpu[k]:.3f} s vs "
+              f"{cpu['npload']:.3f} s: {cpu[k] / cpu['npload']:.2f}×")
+    print("         (np.load runs on one core, imucal on two: on an idle 2-core machine the "
+          "wall ratio is about half the CPU ratio)")
+    print(f"         blocks beyond reading, decompressing and one copy (2 threads, no checks: "
           f"{best['floor']:.3f} s, {best['floor'] / best['npload']:.2f}× np.load, CPU "
           f"{cpu['floor']:.3f} s): {best['imucal'] / best['floor']:.2f}× that floor")
+    r_crc = best["imucal"] / best["imucal-nocrc"]
     print(f"  CRC    checked {best['imucal']:.3f} s vs unchecked {best['imucal-nocrc']:.3f} s: "
           f"{r_crc:.3f}× {verdict(r_crc, 1.10)}")
     crc_s = crc_seconds(path)
@@ -397,34 +409,40 @@ def main() -> None:
     print(f"         data-section CRC (info and repair, not a load): {data_s * 1e3:.1f} ms of CPU "
           f"for {path.stat().st_size / 1e6:.0f} MB = {data_s / cpu['imucal']:.1%} of the load's "
           f"CPU, {data_s / best['imucal']:.1%} of its best wall time")
-    print(f"  file   {DEFAULT_COMPRESSION} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "
-          f"{size / raw_b:.3f}× {verdict(size / raw_b, 0.7)}; vs Parquet (zstd) "
-          f"{pq_size / 1e6:.1f} MB: {size / pq_size:.2f}× (Parquet/raw {pq_size / raw_b:.2f}×)")
-    cpu_rate = max(t[5] for t in table if t[0] == DEFAULT_COMPRESSION)
-    print(f"  write  {DEFAULT_COMPRESSION} {write_rate / 1e6:.2f} M samples/s "
-          f"{verdict(write_rate / 1e6, 1.0, below=False)} ({cpu_rate / 1e6:.2f} M samples per "
-          "CPU second: the wall rate on a machine whose other jobs leave a core free)")
-    print(f"  vs Parquet load: imucal {best['imucal']:.3f} s vs {best['parquet']:.3f} s: "
-          f"{best['imucal'] / best['parquet']:.2f}× the time")
+    pq_size = b["parquet_bytes"]
+    for size, what in ((b["file_bytes"], "blocks "), (b["samples_file_bytes"], "samples")):
+        print(f"  file   {what} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "
+              f"{size / raw_b:.3f}× {verdict(size / raw_b, 0.7)}; vs Parquet (zstd) "
+              f"{pq_size / 1e6:.1f} MB: {size / pq_size:.2f}× (Parquet/raw {pq_size / raw_b:.2f}×)")
+    for name, key in (("blocks ", "blocks zstd-" + str(mr.BLOCK_ZSTD_LEVEL)),
+                      ("samples", "samples lz4")):
+        rows = [t for t in table if t[0] == key]
+        first = b["write_s"] if name == "blocks " else b["samples_write_s"]
+        rate = max([n / first] + [t[2] for t in rows])
+        per_cpu = max([t[5] for t in rows], default=float("nan"))
+        print(f"  write  {name} {rate / 1e6:.2f} M samples/s "
+              f"{verdict(rate / 1e6, 1.0, below=False)} ({per_cpu / 1e6:.2f} M samples per "
+              "CPU second: the wall rate on a machine whose other jobs leave a core free)")
+    print(f"  vs Parquet load: blocks {best['imucal']:.3f} s, samples {best['samples']:.3f} s vs "
+          f"{best['parquet']:.3f} s: {best['imucal'] / best['parquet']:.2f}× and "
+          f"{best['samples'] / best['parquet']:.2f}× the time")
     if m is not None:
         r_mcap = m["best_s"] / best["imucal"]
         print(f"  vs mcap iter_messages {m['best_s']:.2f} s: {r_mcap:.0f}× faster "
               f"{verdict(r_mcap, 50, below=False)}")
-    print("\nchunk compression (file/raw target ≤ 0.70, write ≥ 1.0 M samples/s; load against "
-          "the np.load above):")
-    print("  compression  file/raw  file/parquet  B/sample: chunks + msg index + rest  "
+    print("\nlayouts and chunk compression (file/raw target ≤ 0.70, write ≥ 1.0 M samples/s; "
+          "load against the np.load above):")
+    print("  layout codec    file/raw  file/parquet  B/sample: chunks + msg index + rest  "
           "write M/s (per CPU s)  load s  load/np.load  load CPU s (/np.load)")
     for name, fsize, rate, load_s, parts, cpu_rate, load_c in table:
-        print(f"  {name:11s}  {fsize / raw_b:8.3f}  {fsize / pq_size:12.2f}  "
+        print(f"  {name:15s}  {fsize / raw_b:8.3f}  {fsize / pq_size:12.2f}  "
               f"{parts['chunks'] / n:16.2f} + {parts['message indexes'] / n:9.2f} + "
               f"{parts['the rest'] / n:4.2f}  {rate / 1e6:9.2f} ({cpu_rate / 1e6:5.2f})      "
               f"{load_s:6.3f}  {load_s / best['npload']:12.2f}  {load_c:10.3f} "
               f"({load_c / cpu['npload']:.2f})")
-    index = 16 * n / raw_b
-    print(f"  (a message index entry is 16 B per sample, outside the compressed chunks by the "
-          f"MCAP spec: {index:.2f}× the raw arrays on its own, so 0.70× would leave the chunks "
-          f"{(0.7 - index) * raw_b / n:.1f} B per 61-byte record; uncompressed records are "
-          f"{61 * n / raw_b:.2f}×)")
+    print("  (per-sample: a message index entry of 16 B per sample, outside the compressed "
+          "chunks by the MCAP spec, is 0.47× the raw arrays on its own; blocks: one entry per "
+          "chunk)")
 
 
 if __name__ == "__main__":

@@ -221,3 +221,42 @@ def test_a_lost_block_is_counted_from_its_neighbours(tmp_path):
         assert s.samples == N - len(counters) and s.dropped == len(counters)
         assert not set(s.counter.tolist()) & set(counters.tolist())
         assert s.lost_messages == {ss.SAMPLE_TOPIC: len(counters)}
+
+
+def test_a_killed_capture_keeps_every_flushed_block_and_repair_completes_it(tmp_path):
+    """SIGKILL during `imucal capture` (block layout, one block per one-second flush): every
+    complete block before the kill loads, consecutive from the first sample, the file is named
+    unfinished in one line, and repair writes a complete block-layout copy of the same samples."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "imucal", "capture", "--source", "sim",
+                             "--duration", "60", "-o", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(300):  # the file exists once the capture runs (start-up may be slow)
+            if out.exists() and out.stat().st_size > 4096:
+                break
+            time.sleep(0.1)
+        time.sleep(2.5)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        s = read_session(out)
+    assert s.layout == "blocks" and s.truncated and s.samples > 50
+    assert [str(w.message).count("\n") for w in caught if "recovered" in str(w.message)] == [0]
+    c = s.counter.astype(np.int64)
+    assert np.array_equal(c, c[0] + np.arange(len(c))) and s.dropped == 0
+    fixed = tmp_path / "fixed.mcap"
+    from conftest import run_here
+
+    run_here("repair", out, "-o", fixed)
+    again = read_session(fixed)
+    assert again.layout == "blocks" and np.array_equal(again.raw, s.raw)
+    assert np.array_equal(again.log_time_ns, s.log_time_ns) and again.dropped == 0

@@ -114,14 +114,20 @@ def test_pose_cdr_round_trip_and_legacy_json(tmp_path):
     assert s.samples == 10 and s.poses == [Pose(0, 1, 8, "z up")]
     run_here("repair", path, "-o", tmp_path / "new.mcap")  # rewritten: ROS tools open it
     msgs = _any_reader_messages(tmp_path / "new.mcap")
+    assert sum(len(m.counter) for m in msgs["/imu/raw_block"]) == 10  # the block layout
+    assert msgs["/imucal/poses"][0].label == "z up"
+    run_here("repair", path, "-o", tmp_path / "per_sample.mcap", "--layout", "samples")
+    msgs = _any_reader_messages(tmp_path / "per_sample.mcap")
     assert len(msgs["/imu/raw"]) == 10 and msgs["/imucal/poses"][0].label == "z up"
 
 
-def test_writer_message_indexes_cover_every_message(tmp_path):
+@pytest.mark.parametrize("layout,messages", [("samples", 251), ("blocks", 4)])
+def test_writer_message_indexes_cover_every_message(tmp_path, layout, messages):
+    """One index entry per message: per sample, or per block of 100 samples (and the pose)."""
     from mcap.reader import make_reader
 
     path = tmp_path / "x.mcap"
-    with SessionWriter(path, SensorConfig(), chunk_samples=100) as w:
+    with SessionWriter(path, SensorConfig(), chunk_samples=100, layout=layout) as w:
         n = 250
         raw = np.zeros((n, 7), np.int16)
         w.write_samples(raw, np.arange(n, dtype=np.uint32), np.arange(n, dtype=np.uint64) * 10,
@@ -133,7 +139,7 @@ def test_writer_message_indexes_cover_every_message(tmp_path):
     for ci in summary.chunk_indexes:
         assert len(ci.message_index_offsets) == 1
         counted += (ci.message_index_length - 15) // 16
-    assert counted == 251
+    assert counted == messages == summary.statistics.message_count
 
 
 # ------------------------------------------------------------------ flight logs in

@@ -63,12 +63,14 @@ def test_damaged_session_truth_gets_the_coverage_warning(flight, tmp_path):
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None
-        truth = [c.id for c in summary.channels.values() if c.topic == "/imucal/truth"]
+        truth = [c.id for c in summary.channels.values()
+                 if c.topic in ("/imucal/truth", "/imucal/truth_block")]  # either layout
         chunks = [c for c in summary.chunk_indexes if truth[0] in c.message_index_offsets]
     assert chunks
     raw = bytearray(flight.read_bytes())
-    # scramble the middle of the first truth chunk's compressed records: the blocks there
-    # fail their checks and their messages are lost (the rest of the chunk is salvaged)
+    # scramble the middle of the first truth chunk's compressed records: they fail their
+    # checks and their messages are lost (the block layout's chunk whole, the per-sample
+    # layout's damaged LZ4 blocks)
     c = chunks[0]
     a, z = c.chunk_start_offset, c.chunk_start_offset + c.chunk_length
     for i in range(a + (z - a) // 4, a + 3 * (z - a) // 4, 97):

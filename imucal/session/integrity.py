@@ -66,6 +66,19 @@ def unseal(name: str, values: dict[str, str], raw: bytes | None = None
     return plain, stored == metadata_crc(name, plain)
 
 
+def sealed(body) -> tuple[str, dict[str, str]] | None:
+    """(name, values without the checksum) of a metadata record's body that parses as one and
+    carries a checksum that checks out; None for any other (damaged, unsealed, not metadata)."""
+    try:
+        name, values = mr.parse_metadata(body)
+    except Exception:  # damage that does not parse (any way) is not a sealed record
+        return None
+    if METADATA_CRC_KEY not in values:
+        return None
+    plain, ok = unseal(name, values, body)
+    return (name, plain) if ok else None
+
+
 def _near_key(key: str) -> bool:
     if len(key) != len(METADATA_CRC_KEY):
         return False
@@ -92,12 +105,9 @@ class _Candidates:
         self.found: dict[tuple[str, tuple[tuple[str, str], ...]], str] = {}
 
     def consider(self, cand: bytes, what: str) -> None:
-        parsed = _parse(cand)
-        if parsed is None or METADATA_CRC_KEY not in parsed[1]:
-            return
-        plain, ok = unseal(*parsed, raw=cand)
-        if ok:
-            self.found.setdefault((parsed[0], tuple(plain.items())), what)
+        got = sealed(cand)
+        if got is not None:
+            self.found.setdefault((got[0], tuple(got[1].items())), what)
 
     def the_one(self) -> tuple[str, dict[str, str], str] | None:
         """(name, values, what was changed) when exactly one content checks out, else None."""

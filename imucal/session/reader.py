@@ -490,14 +490,10 @@ class _Reader:
         (0x0c flipped to 0x04 reads as a channel record). Noted as restored."""
         if length > _MAX_METADATA_BYTES:
             return False
-        raw = self.buf.read(pos + _HEAD, length)
-        try:
-            name, values = mr.parse_metadata(raw)
-        except (struct.error, ValueError, UnicodeDecodeError):
+        got = integrity.sealed(self.buf.read(pos + _HEAD, length))
+        if got is None:
             return False
-        if integrity.METADATA_CRC_KEY not in values or \
-                not integrity.unseal(name, values, raw)[1]:
-            return False
+        name = got[0]
         self.restored.append(f"its {name} metadata record's type byte is damaged (0x{op:02x}, "
                              f"not 0x{mr.OP_METADATA:02x}): read as the metadata record its "
                              "checksum says it is")

@@ -45,11 +45,12 @@ chunks to one worker task (best of interleaved loads, load average 2), so a chun
 shorter than this. Raising it trades damage for load time."""
 
 
-def chunk_samples_for(rate_hz: float, compression: str = "lz4") -> int:
-    """Samples per chunk: :data:`DEFAULT_CHUNK_SAMPLES` for LZ4 (damage costs a 64 KB block);
-    else about :data:`DEFAULT_CHUNK_S` at the nominal rate, between :data:`MIN_CHUNK_SAMPLES`
-    and :data:`DEFAULT_CHUNK_SAMPLES`."""
-    if compression == "lz4":
+def chunk_samples_for(rate_hz: float, compression: str = "lz4", layout: str = "samples") -> int:
+    """Samples per chunk: :data:`DEFAULT_CHUNK_SAMPLES` for per-sample LZ4 chunks (damage
+    costs a 64 KB block); else — the block layout, whatever its codec, and other codecs — about
+    :data:`DEFAULT_CHUNK_S` at the nominal rate, between :data:`MIN_CHUNK_SAMPLES` and
+    :data:`DEFAULT_CHUNK_SAMPLES` (damage costs the chunk)."""
+    if compression == "lz4" and layout != "blocks":
         return DEFAULT_CHUNK_SAMPLES
     try:
         n = round(float(rate_hz) * DEFAULT_CHUNK_S)
@@ -84,13 +85,14 @@ def default_compression(layout: str) -> str:
 class SessionWriter:
     """Writes one session file.
 
-    ``layout`` is "samples" (one message per sample) or "blocks" (one message per chunk, each
-    field an array: a file about half the decoded arrays; docs/session-format.md).
-    ``compression`` is "lz4", "zstd" or "" (none); by default lz4 for the per-sample layout
-    (fastest to read) and zstd for blocks (:data:`BLOCK_COMPRESSION`).
-    ``chunk_samples`` bounds a chunk; by default (:func:`chunk_samples_for`) an LZ4 chunk
-    holds 16384 samples of 64 KB blocks that each carry a checksum, so damage costs a block
-    (about 1070 samples), and other chunks about a second at the configuration's nominal rate.
+    ``layout`` is "blocks" (the default: one message per chunk, each field an array, a file
+    about half the decoded arrays) or "samples" (one message per sample, as sessions were
+    written before); docs/session-format.md. ``compression`` is "lz4", "zstd" or "" (none); by
+    default zstd for blocks (:data:`BLOCK_COMPRESSION`) and lz4 for the per-sample layout.
+    ``chunk_samples`` bounds a chunk; by default (:func:`chunk_samples_for`) a per-sample LZ4
+    chunk holds 16384 samples of 64 KB blocks that each carry a checksum, so damage costs a
+    block (about 1070 samples), and other chunks about a second at the configuration's
+    nominal rate (damage costs the chunk).
     ``ros_imu`` also writes every sample as a standard ``sensor_msgs/msg/Imu`` in SI on
     ``/imu/data`` (nominal sensitivities, sensor frame), for ROS tools (docs/session-format.md).
     Use as a context manager, or call :meth:`close`.
@@ -122,7 +124,7 @@ class SessionWriter:
         self.blocks = self.layout == "blocks"
         self.path = Path(path)
         self.compression = compression
-        self.chunk_samples = int(chunk_samples_for(config.rate_hz, compression)
+        self.chunk_samples = int(chunk_samples_for(config.rate_hz, compression, self.layout)
                                  if chunk_samples is None else chunk_samples)
         self._scales = (config.accel_scale, config.gyro_scale)  # a bad config fails before
         self._f, self._regular = _open_locked(self.path, exclusive)  # the file is touched
