@@ -16,18 +16,24 @@ needs_data = pytest.mark.skipif(not FLIGHT.is_dir(), reason="shared flight logs 
 
 
 @needs_data
-@pytest.mark.parametrize(("name", "size", "first"), [
-    ("sample_log_small.ulg", 18_432, "sensor_combined"),
-    ("sample_log_small.ulg", 40_000, "sensor_combined"),
-    ("test.BIN", 1310, "IMU"),
+@pytest.mark.parametrize(("name", "size", "first", "inside_definitions"), [
+    ("sample_log_small.ulg", 18_432, "sensor_combined", True),
+    ("sample_log_small.ulg", 40_000, "sensor_combined", True),
+    ("sample_log_small.ulg", 62_000, "sensor_combined", False),
+    ("test.BIN", 1310, "IMU", True),
 ])
-def test_a_log_cut_before_its_first_imu_sample(tmp_path, name, size, first):
+def test_a_log_cut_before_its_first_imu_sample(tmp_path, name, size, first, inside_definitions):
     cut = tmp_path / f"cut{size}{(FLIGHT / name).suffix}"
     cut.write_bytes((FLIGHT / name).read_bytes()[:size])
     proc = run_here("info", cut, check=False)
     assert proc.returncode == 2, proc
-    assert f"{cut.name}: the file is cut short at byte {size}, before " in proc.stderr
-    assert f"first {first} " in proc.stderr and "no IMU data to read" in proc.stderr
+    if inside_definitions:  # session 6 T6-15
+        assert f"{cut.name}: the file is cut short at byte {size} inside its format " \
+            "definitions (before any data; it defines the format of " in proc.stderr
+        assert first in proc.stderr and "copy the whole log again" in proc.stderr
+    else:
+        assert f"{cut.name}: the file is cut short at byte {size}, before " in proc.stderr
+        assert f"first {first} " in proc.stderr and "no IMU data to read" in proc.stderr
     assert "record again" not in proc.stderr, proc.stderr
 
 

@@ -77,10 +77,14 @@ def test_a_ulog_that_lost_sync_is_reported_damaged_not_misconfigured(tmp_path):
     assert_one_line_error(proc, "lostsync.ulg", "damaged", "breaks at byte 32079 of 921630",
                           "in the definitions", "could not be attributed")
     assert proc.returncode == 2 and "record again" not in proc.stderr
-    # a log that holds no IMU topic keeps its own advice
-    head = tmp_path / "head.ulg"
-    head.write_bytes((FLIGHT / "sample_log_small.ulg").read_bytes()[:3000])
-    assert_one_line_error(run_here("info", head, check=False), "no IMU data", "record again")
+    # a whole log that holds no IMU topic keeps its own advice (a cut one: T6-15)
+    from test_logs import _df_file
+
+    plain = tmp_path / "plain.bin"
+    _df_file(plain, {"ATT": (0x82, "QfffHH", "TimeUS,Roll,Pitch,Yaw,ErrRP,ErrYaw")},
+             [("ATT", [1000 * k, 0.0, 0.0, 0.0, 0, 0]) for k in range(5)])
+    assert_one_line_error(run_here("info", plain, check=False), "no IMU data", "it holds: ATT",
+                          "record again")
 
 
 @needs_data

@@ -334,7 +334,8 @@ def test_damaged_logs(tmp_path):
     assert 0 < out["samples"] < 1298 and out["truncated"]
     head = tmp_path / "head.ulg"
     head.write_bytes(raw[:3000])
-    assert_one_line_error(run_here("info", head, check=False), "no IMU data", "it holds")
+    assert_one_line_error(run_here("info", head, check=False), "cut short at byte 3000 inside "
+                          "its format definitions", "copy the whole log again")  # T6-15
     junk = tmp_path / "junk.ulg"
     junk.write_bytes(b"ULog\x01\x12\x35" + b"\xff" * 100)
     assert_one_line_error(run_here("fuse", junk, check=False), "junk.ulg")

@@ -219,6 +219,16 @@ def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[
     return max(pick, key=lambda s: (round(s.rate_hz, 1), s.samples))
 
 
+def cut_in_definitions(file: str, size: int, defines: list[str] | None = None) -> ImucalError:
+    """A log that ends inside its format definitions, before any data (a copy that stopped
+    early: not a logging configuration to change; session 6 T6-15); ``defines``: the IMU
+    sources whose formats it did define."""
+    what = f"; it defines the format of {', '.join(defines)}" if defines else ""
+    return ImucalError(f"{file}: the file is cut short at byte {size} inside its format "
+                       f"definitions (before any data{what}): no IMU data to read; copy the "
+                       "whole log again")
+
+
 def lost_warning(lost: list[LostSource], src: Source, sel: SourceSelection) -> str | None:
     """The warning for the sources skipped as unreadable: which were lost and why, and which
     source is read instead (None when nothing was lost)."""

@@ -34,6 +34,7 @@ from imucal.logs.common import (
     boot_uid,
     choose,
     clean_aux,
+    cut_in_definitions,
     describe_stream,
     euler_deg_to_q,
     frd_ned_to_sensor_enu,
@@ -71,6 +72,10 @@ def _untrimmed(q_vehicle: np.ndarray, trim_x_rad: float, trim_y_rad: float) -> n
     t = quat.from_euler(np.array(trim_x_rad), np.array(trim_y_rad), np.array(0.0))
     t_sensor = np.array([t[0], t[1], -t[2], -t[3]])  # M·R_trim·M as a quaternion
     return quat.multiply(q_vehicle, np.broadcast_to(t_sensor, q_vehicle.shape))
+
+DEFINITION_TYPES = {"FMT", "FMTU", "UNIT", "MULT"}
+"""Records that define the log's formats and units (written before the data)."""
+
 
 def looks_like_dataflash(path: Path) -> bool:
     """A DataFlash log starts with an FMT record (A3 95 80)."""
@@ -669,6 +674,14 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
     topics = recs.names
     if not any(s.accel and s.gyro and s.samples for s in sources) and not (lost or damage):
         declared = [n for n in SOURCE_TYPES if n in recs.r.name_to_id]
+        if set(recs.names) <= DEFINITION_TYPES:  # nothing but definitions: a copy cut short
+            raise cut_in_definitions(name, int(recs.buf.size), declared)
+        if recs.cut and not declared:  # cut inside a record before any IMU format
+            raise ImucalError(
+                f"{name}: the file is cut short at byte {int(recs.buf.size)}, before any IMU "
+                f"record or its FMT record (it holds: {', '.join(recs.names[:20])}): copy the "
+                "whole log again; if the copy is whole, log the IMU (LOG_BITMASK) and record "
+                "again")
         if recs.cut and declared:  # not a logging configuration to change (session 4, T12)
             raise ImucalError(
                 f"{name}: the file is cut short at byte {int(recs.buf.size)}, before its first "

@@ -29,6 +29,7 @@ from imucal.logs.common import (
     SourceSelection,
     choose,
     clean_aux,
+    cut_in_definitions,
     describe_stream,
     frd_ned_to_sensor_enu,
     frd_to_sensor,
@@ -403,6 +404,9 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         with contextlib.redirect_stdout(stderr), contextlib.redirect_stderr(stderr):
             ulog = ULog(str(path), message_name_filter_list=TOPICS)
     except Exception as exc:  # noqa: BLE001 - pyulog raises bare exceptions on damage
+        scan = _scan(path)
+        if not scan.subs and scan.before_data and cut_short(path):
+            raise cut_in_definitions(name, size) from None
         raise ImucalError(f"{name}: not a readable ULog ({type(exc).__name__}: {exc}); the file "
                           "is damaged before its first data") from None
     notes: list[str] = []
@@ -560,8 +564,11 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
                    gaps, ("sensor_accel_fifo", "sensor_gyro_fifo"), dev), t, a, g, temp)
 
     if not any(s.accel and s.gyro and s.samples for s in sources) and not (lost or damage):
+        scan = _scan(path)
+        if not scan.subs and scan.before_data:  # no subscription, no data: a copy cut short
+            raise cut_in_definitions(name, size, [x for x in FAMILY if x in ulog.message_formats])
         if cut_short(path):  # not a logging configuration to change (session 4, T12)
-            subs = sorted({topic for topic, _ in _scan(path).subs.values() if topic in FAMILY})
+            subs = sorted({topic for topic, _ in scan.subs.values() if topic in FAMILY})
             defined = [x for x in FAMILY if x in ulog.message_formats]
             if subs or defined:
                 why = f"it subscribes to {', '.join(subs)}" if subs else \
