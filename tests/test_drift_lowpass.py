@@ -19,10 +19,11 @@ from imucal.analysis.drift_settings import DriftSettings
 from imucal.errors import ImucalError
 from imucal.io.load import load_imu
 
-CASES = [(1000, 0), (1000, 1), (1000, 3), (500, 3), (200, 5), (100, 6)]
+CASES = [(1000, 0), (1000, 1), (1000, 3), (500, 3), (200, 5), (100, 6), (250, 2)]
 """(rate Hz, DLPF_CFG) of the report (findings T6-4): at 1 kHz with DLPF 3, 500 Hz with 3, 200 Hz
 with 5 and 100 Hz with 6 a CSV's white noise was "≤" 19× below the truth, or 35 % low with an
-invented bias instability."""
+invented bias instability; and a filter near the Nyquist frequency (94 Hz at 250 Hz), whose
+curve does not rise but falls slower than τ^−½ at first."""
 
 TOLERANCE = 0.15
 """|N/truth − 1| of every axis of both inputs: 120 s at 100 Hz leave the session itself 11 %
@@ -72,6 +73,28 @@ def test_white_samples_show_no_lowpass_and_quantisation_is_passed_over():
     r = _adev(x, 1000.0)
     assert r.adev[1, 0] < r.adev[0, 0]  # it does fall first
     assert 0.35 < lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0]) * 10 < 0.65
+
+
+@pytest.mark.parametrize("ratio", [2.66, 4])
+def test_a_filter_near_nyquist_ends_where_the_slope_reaches_white(ratio):
+    """fs/bandwidth 2.66 (DLPF_CFG 2 at 250 Hz): no peak — the curve falls from one sample —
+    but its first step is flatter than τ^−½ (σ²·τ at 65 % of N²); white noise from ≈
+    1/bandwidth, where the slope first reaches WHITE_SLOPE. At 4 the curve rises (a peak)."""
+    from imucal.algo.noise_model import lowpass_end
+
+    rng = np.random.default_rng(7)
+    rate = 1000.0
+    fc = rate / ratio
+    x = signal.sosfilt(signal.butter(2, fc / (rate / 2), output="sos"), rng.standard_normal(400_000))
+    r = _adev(x, rate)
+    peak = lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0])
+    if ratio < 3:
+        assert peak is None
+        assert 0.6 < lowpass_end(r.tau, r.adev[:, 0]) * fc < 1.3
+    else:
+        assert peak is not None
+    white = _adev(rng.standard_normal(400_000), rate)
+    assert lowpass_end(white.tau, white.adev[:, 0]) is None
 
 
 def test_a_short_recordings_wobble_is_not_a_lowpass():
@@ -136,15 +159,17 @@ def test_a_csv_gives_the_sessions_white_noise_and_invents_no_bias_instability(pa
                 assert w.value is not None, (case, name, f.chosen, w.note)
                 assert abs(w.value / truth - 1) < TOLERANCE, (case, name, w.value / truth)
                 assert f.terms["bias_instability"].value is None, (case, name, f.chosen)
-                # the fit never starts inside the filter (≥ 0.8/bandwidth)
+                # the fit never starts inside the filter (≥ 0.75/bandwidth: σ²·τ within
+                # 11 % of N² there for the second-order DLPF; the rest is the band-limit term)
                 bw = mpu6050.DLPF_TABLE[case[1]][2 if name == "gyro" else 0]
-                assert f.tau_min * bw > 0.8, (case, name, f.tau_min)
-        # the same samples: the CSV's figures are the session's (its τ grid is its own rate's)
+                assert f.tau_min * bw > 0.75, (case, name, f.tau_min)
+        # the same samples: the CSV's figures are the session's within 2 % (its start may be a
+        # τ of the grid earlier or later)
         nm = np.array(rm.sensors[name].term("white"))
         nc = np.array(rc.sensors[name].term("white"))
-        assert np.allclose(nc, nm, rtol=0.01), (case, name, nc / nm)
+        assert np.allclose(nc, nm, rtol=0.02), (case, name, nc / nm)
         st = rc.sensors[name].fit_start
-        assert st.source == "adev_peak"
+        assert st.source == ("adev_slope" if case == (250, 2) else "adev_peak")
         assert st.tau_min_s == pytest.approx(1 / mpu6050.DLPF_TABLE[case[1]][2], rel=0.3)
         assert rm.sensors[name].fit_start.source == "dlpf_cfg"
 

@@ -240,6 +240,31 @@ def lowpass_peak(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray) -> float | 
     return None
 
 
+WHITE_SLOPE = -0.4
+"""A curve that does not rise is white noise from where its log-log slope first reaches this
+(τ^−½ is −0.5): σ²·τ then grows by less than 20 % per e-fold of τ. A filter near the Nyquist
+frequency (DLPF_CFG 2, 94 Hz, sampled at 250 Hz) does not make the ADEV rise but flattens its
+first step (−0.27, σ²·τ at 65 % of N²); the second-order DLPF reaches this slope at
+τ ≈ 1/bandwidth, the known-DLPF start (the deficit left, ≈ 0.2·N²/(τ·bandwidth), is the fit's
+band-limit term)."""
+
+
+def lowpass_end(tau: np.ndarray, adev: np.ndarray) -> float | None:
+    """For a curve without a low-pass peak: the first τ (s) from which its slope to the next
+    τ is at most ``WHITE_SLOPE``, within τ ≤ ``LOWPASS_SEARCH_MAX_S``; None when that is the
+    first τ (the samples are white at their own spacing) or no τ there (no white part to
+    start at)."""
+    tau = np.asarray(tau, float)
+    adev = np.asarray(adev, float)
+    ok = np.isfinite(adev) & (adev > 0) & (tau <= LOWPASS_SEARCH_MAX_S)
+    t, a = tau[ok], adev[ok]
+    if len(t) < 2:
+        return None
+    slope = np.diff(np.log(a)) / np.diff(np.log(t))
+    steep = np.flatnonzero(slope <= WHITE_SLOPE)
+    return float(t[steep[0]]) if steep.size and steep[0] > 0 else None
+
+
 def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
               settings: NoiseFitSettings = DEFAULT_NOISE_FIT) -> NoiseFit:
     """Choose and fit the IEEE-952 terms for one axis' ADEV (τ ≥ settings.tau_min_s)."""

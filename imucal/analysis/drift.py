@@ -14,9 +14,11 @@ from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_window_means, column_mean_std
 from imucal.algo.noise_model import (
     LOWPASS_PEAK_FACTOR,
+    WHITE_SLOPE,
     NoiseFit,
     NoiseFitSettings,
     fit_noise,
+    lowpass_end,
     lowpass_peak,
 )
 from imucal.analysis.drift_settings import DEFAULT_DRIFT as DEFAULT_DRIFT
@@ -41,8 +43,10 @@ class FitStart:
     """``dlpf_cfg`` (1/bandwidth of the DLPF_CFG the input records), ``--dlpf`` or
     ``--bandwidth-hz`` (1/bandwidth of the one given), ``adev_peak`` (the filter unknown:
     LOWPASS_PEAK_FACTOR × the Allan curve's low-pass peak, the latest of the three axes'),
-    ``white`` (the filter unknown and the curve falls from one sample: no low-pass seen, the
-    fit starts at the first τ)."""
+    ``adev_slope`` (the filter unknown and the curve does not rise, but falls slower than
+    τ^−½ at first: where its slope first reaches WHITE_SLOPE, the latest axis'), ``white``
+    (the filter unknown and the curve falls as τ^−½ from one sample: no low-pass seen, the fit
+    starts at the first τ)."""
     adev_peak_s: float | None
     """The low-pass peak of the Allan curve (the latest of the axes'), s; None: none seen."""
     bandwidth_hz: float | None = None
@@ -59,8 +63,13 @@ class FitStart:
             return (f"{start}: the low-pass is not recorded and the Allan curve peaks at "
                     f"{_ms(self.adev_peak_s)} (a filtered signal), so the fit starts at "
                     f"{LOWPASS_PEAK_FACTOR:g}× that (give --dlpf or --bandwidth-hz if known)")
-        return (f"{start}: the low-pass is not recorded and the Allan curve falls from one "
-                "sample (the samples are white at their own spacing)")
+        if self.source == "adev_slope":
+            return (f"{start}: the low-pass is not recorded and the Allan curve falls slower "
+                    f"than τ^−½ until there (its slope first reaches {WHITE_SLOPE:g}; a filter "
+                    "near the Nyquist frequency), so the fit starts there (give --dlpf or "
+                    "--bandwidth-hz if known)")
+        return (f"{start}: the low-pass is not recorded and the Allan curve falls as τ^−½ "
+                "from one sample (the samples are white at their own spacing)")
 
     def short(self) -> str:
         """A few words for a file's comment."""
@@ -69,6 +78,9 @@ class FitStart:
         if self.source == "adev_peak":
             return (f"τ ≥ {_ms(self.tau_min_s)} ({LOWPASS_PEAK_FACTOR:g}× the Allan curve's "
                     "low-pass peak; the filter is not recorded)")
+        if self.source == "adev_slope":
+            return (f"τ ≥ {_ms(self.tau_min_s)} (where the Allan curve first falls as τ^−½; "
+                    "the filter is not recorded)")
         return "τ from one sample (no low-pass seen; the filter is not recorded)"
 
     def to_json(self) -> dict:
@@ -84,16 +96,19 @@ def fit_start(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray, bandwidth_hz: 
               source: str) -> FitStart:
     """The shortest τ of a sensor's noise fit: 1/bandwidth when the low-pass is known (the
     recorded DLPF_CFG, or given), else LOWPASS_PEAK_FACTOR × the Allan curve's low-pass peak
-    (the latest of the columns', so that no axis is fitted inside its filter), else 0 — the
-    curve falls from one sample."""
+    (the latest of the columns', so that no axis is fitted inside its filter), else where
+    the curve first falls as τ^−½ (the latest column's), else 0 — it does from one sample."""
     peaks = [p for c in range(adev.shape[1])
              if (p := lowpass_peak(tau, adev[:, c], edf[:, c])) is not None]
     peak = max(peaks) if peaks else None
     if bandwidth_hz is not None:
         return FitStart(1.0 / bandwidth_hz, source, peak, bandwidth_hz)
-    if peak is None:
-        return FitStart(0.0, "white", None)
-    return FitStart(LOWPASS_PEAK_FACTOR * peak, "adev_peak", peak)
+    if peak is not None:
+        return FitStart(LOWPASS_PEAK_FACTOR * peak, "adev_peak", peak)
+    ends = [e for c in range(adev.shape[1]) if (e := lowpass_end(tau, adev[:, c])) is not None]
+    if ends:
+        return FitStart(max(ends), "adev_slope", None)
+    return FitStart(0.0, "white", None)
 
 
 @dataclass
@@ -302,7 +317,8 @@ def motion_warning(data: ImuData, factor: float = STILL_FACTOR) -> str | None:
 def _too_short_past_the_filter(name: str, start: FitStart, tau: np.ndarray) -> str:
     longest = f"{_ms(float(tau[-1]))}" if len(tau) else "no τ"
     why = ("1/the bandwidth" if start.bandwidth_hz is not None
-           else f"{LOWPASS_PEAK_FACTOR:g}× the τ where its Allan curve peaks, the low-pass")
+           else f"{LOWPASS_PEAK_FACTOR:g}× the τ where its Allan curve peaks, the low-pass"
+           if start.source == "adev_peak" else "where its Allan curve first falls as τ^−½")
     sensor = "accelerometer" if name == "accel" else name
     return (f"the {sensor}'s noise terms are not fitted: its fit starts at τ = "
             f"{_ms(start.tau_min_s)} ({why}) and the longest gap-free stretch reaches only "
