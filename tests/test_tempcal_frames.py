@@ -106,3 +106,26 @@ def test_custom_orientation_refuses_the_export(tmp_path):
     assert not (tmp_path / "a.parm").exists()
     run_here("tempcal", log, "-o", out)  # the calibration file (the log's frame) is written
     assert out.exists()
+
+
+def _px4(topic: str, **params):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(shown="px4.ulg", log_info={
+        "format": "PX4 ULog", "source": {"topic": topic, "instance": 0},
+        "metadata": {f"param.{k}": str(v) for k, v in params.items()}})
+
+
+def test_px4_sensor_combined_after_the_board_rotation():
+    """PX4's sensor_combined is after SENS_BOARD_ROT and the thermal compensation; its
+    sensor_accel / sensor_gyro are the board frame before them (where TC_* apply)."""
+    from imucal.analysis.tempcal import board_frame
+
+    frame, refusal, warns = board_frame(_px4("sensor_combined", SENS_BOARD_ROT=4))
+    assert frame is None and "SENS_BOARD_ROT 4" in refusal and "--topic sensor_accel" in refusal
+    frame, refusal, warns = board_frame(_px4("sensor_combined", SENS_BOARD_ROT=0,
+                                             TC_A_ENABLE=1, TC_G_ENABLE=0))
+    assert frame is None and refusal is None and len(warns) == 1
+    assert "TC_A_ENABLE 1" in warns[0] and "residual" in warns[0]
+    for topic in ("sensor_accel", "sensor_accel_fifo"):
+        assert board_frame(_px4(topic, SENS_BOARD_ROT=4, TC_A_ENABLE=1)) == (None, None, [])
