@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_faults import _flip as flip  # the per-sample layout's fault tests' own
+from test_faults import flips_in  # 1–3 flips, each in a record of a kind drawn first
 
 from imucal.errors import ImucalError
 from imucal.session import records as mr
@@ -110,25 +112,6 @@ def read(b: Blocks, data: bytes, tmp: Path):
     lines = [str(w.message) for w in caught if "recovered" in str(w.message)]
     assert len(lines) == (1 if s.truncated else 0) and "\n" not in "".join(lines)
     return s
-
-
-def flip(data: bytes, flips: list[tuple[int, int]]) -> bytes:
-    out = bytearray(data)
-    for pos, bit in flips:
-        out[pos] ^= 1 << bit
-    return bytes(out)
-
-
-@st.composite
-def flips_in(draw, b: Blocks):
-    """1–3 flipped bits, each in a record of a kind drawn first, half of them in chunks."""
-    out = []
-    kinds = sorted({k for k, _, _ in b.records})
-    for _ in range(draw(st.integers(1, 3))):
-        kind = draw(st.sampled_from(kinds + ["chunk"] * len(kinds)))
-        lo, hi = draw(st.sampled_from([(x, y) for k, x, y in b.records if k == kind]))
-        out.append((draw(st.integers(lo, hi - 1)), draw(st.integers(0, 7))))
-    return out
 
 
 def kept_sound_chunks(b: Blocks, s, damaged: list[int], cut: int) -> None:

@@ -176,3 +176,26 @@ def test_block_payload_sizes_name_their_sample_count(n):
     back = ss.decode_block(ss.SAMPLE_BLOCK_FIELDS, payload)
     assert back is not None and all(np.array_equal(back[k], v) for k, v in cols.items())
     assert ss.decode_block(ss.SAMPLE_BLOCK_FIELDS, payload[:-2]) is None
+
+
+def test_info_and_export_say_the_same_of_either_layout(tmp_path):
+    """A sample log converted to blocks by `imucal repair --layout blocks`: `info --json` has
+    the same keys and values but for the file's own (name, size, layout, channels), and
+    `export` writes the same bytes."""
+    import json
+
+    from conftest import ROOT, run_here
+
+    log = ROOT / "sample_logs" / "flight.mcap"
+    blocks = tmp_path / "flight_blocks.mcap"
+    run_here("repair", log, "-o", blocks, "--layout", "blocks")
+    a = json.loads(run_here("info", log, "--json").stdout)
+    b = json.loads(run_here("info", blocks, "--json").stdout)
+    assert (a["layout"], b["layout"]) == ("samples", "blocks")
+    own = {"file", "file_bytes", "recovered_bytes", "layout", "channels", "compression"}
+    assert a.keys() == b.keys() and {k: a[k] for k in a.keys() - own} == \
+        {k: b[k] for k in b.keys() - own}
+    assert b["file_bytes"] < 0.7 * a["file_bytes"]
+    run_here("export", log, "-o", tmp_path / "a.csv")
+    run_here("export", blocks, "-o", tmp_path / "b.csv")
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()

@@ -77,6 +77,14 @@ _TRUTH_COLUMNS = np.dtype([("q", "<f8", (4,)), ("omega", "<f8", (3,)), ("counter
                            ("log_time", "<u8")])
 
 
+def _rows(dtype: np.dtype, s: slice, **fields: np.ndarray) -> np.ndarray:
+    """Rows ``s`` of the given arrays as one array of ``dtype`` (a block's samples waiting)."""
+    rows = np.empty(s.stop - s.start, dtype)
+    for name, values in fields.items():
+        rows[name] = values[s]
+    return rows
+
+
 def default_compression(layout: str) -> str:
     """The codec a layout is written with unless another is asked for."""
     return BLOCK_COMPRESSION if layout == "blocks" else DEFAULT_COMPRESSION
@@ -192,12 +200,8 @@ class SessionWriter:
         device ``counter`` (uint32), device time (µs), host log time (ns since the epoch)."""
         for s in self._pieces(SAMPLE_CHANNEL, len(raw)):
             if self.blocks:
-                rows = np.empty(s.stop - s.start, _SAMPLE_COLUMNS)
-                rows["device_time_us"] = device_time_us[s]
-                rows["log_time"] = log_time_ns[s]
-                rows["counter"] = counter[s]
-                rows["raw"] = raw[s]
-                self._queue(SAMPLE_CHANNEL, rows)
+                self._queue(SAMPLE_CHANNEL, _rows(_SAMPLE_COLUMNS, s, device_time_us=device_time_us,
+                                                  log_time=log_time_ns, counter=counter, raw=raw))
                 if self._ros_imu:
                     self._queue(ROS_IMU_CHANNEL, self._ros_imu_records(raw[s], log_time_ns[s]))
                 continue
@@ -239,12 +243,8 @@ class SessionWriter:
             raise RuntimeError("SessionWriter was created without with_truth=True")
         for s in self._pieces(TRUTH_CHANNEL, len(q)):
             if self.blocks:
-                rows = np.empty(s.stop - s.start, _TRUTH_COLUMNS)
-                rows["q"] = q[s]
-                rows["omega"] = omega[s]
-                rows["counter"] = counter[s]
-                rows["log_time"] = log_time_ns[s]
-                self._queue(TRUTH_CHANNEL, rows)
+                self._queue(TRUTH_CHANNEL, _rows(_TRUTH_COLUMNS, s, q=q, omega=omega,
+                                                 counter=counter, log_time=log_time_ns))
                 continue
             rec = np.empty(s.stop - s.start, ss.TRUTH_RECORD)
             self._fill_header(rec, TRUTH_CHANNEL, log_time_ns[s])
