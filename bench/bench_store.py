@@ -1,45 +1,48 @@
 """Session store benchmark: imucal's chunk reader against np.load, the mcap library and Parquet.
 
 Builds a session (simulated static MPU-6050 at 1 kHz, so the data compress like real data;
-10 M samples by default), then in fresh processes, interleaved round by round, measures the load
+10 M samples by default) in the default block layout (zstd-3) and the same samples in the
+per-sample layout (lz4), then in fresh processes, interleaved round by round, measures the load
 time and peak memory of:
-  imucal        read_session (every chunk CRC-checked, records copied once into the output)
-  imucal-nocrc  the same with the CRC check switched off (what the check costs)
+  imucal        read_session of the block-layout session (every chunk CRC-checked, each array
+                copied once into the output)
+  samples       read_session of the per-sample session (lz4), side by side
+  imucal-nocrc  the block session with the CRC check switched off (what the check costs)
   imucal-nometa the same with the metadata records' own checksums unchecked (what they cost)
-  floor         only reading, decompressing and copying each chunk's fields once, on 2 threads
-                (no CRC, no record checks): what is left of imucal's time beyond that floor
+  floor         only reading, decompressing and copying each block's arrays once, on 2 threads
+                (no CRC, no checks): what is left of imucal's time beyond that floor
   npload        np.load of the same four arrays from .npy files (one copy from the page cache)
   parquet       pyarrow reading the same arrays from a Parquet file (zstd) to numpy
   mcap          the mcap library's iter_messages over the same file (no payload decoding)
-and, for each chunk compression (none, lz4, zstd levels), the writer's throughput, the file's
-size against the raw arrays and Parquet, its bytes per sample (chunks, message indexes, the rest)
-and the load time. It ends with every target as a pair and its ratio, and the load average.
+and, for each layout and chunk compression (per sample: lz4, zstd-1; blocks: none, lz4, zstd
+levels), the writer's throughput, the file's size against the raw arrays and Parquet, its bytes
+per sample (chunks, message indexes, the rest) and the load time. It ends with every target as a
+pair and its ratio, for both layouts, and the load average.
 
 It also prints what the data-section CRC (the data-end record's data_section_crc, which info and
 repair check, docs/session-format.md "Checksums") would add to a load, measured apart.
 
 Targets: CRC-checked load within 10 % of the unchecked one (issue 18), and the metadata
-checksums within it too (finding T15); load ≤ 2.5× np.load,
-file ≤ 0.7× the raw arrays, writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap.
+checksums within it too (finding T15); load ≤ 2.5× np.load, file ≤ 0.7× the raw arrays,
+writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap (per-sample layout: a block
+session has a message per chunk, so iter_messages is no longer the slow peer).
 
-Measured, 10 M samples, on the 2-core machine shared with other jobs (load average 9–14, so the
-processes got well under a core each and wall times are inflated 3–6×; sizes are exact), as CPU
-seconds of all threads against np.load's (0.054–0.073 s): imucal 0.40–0.50 s = 6.8–7.5×, its
-floor (read, decompress into reused buffers, one copy, no checks) 0.36 s = 6.6×, the CRC 6 %
-(unchecked 0.38 s; the CRC alone 13–28 ms), uncompressed 16384-sample chunks 4.4×; the reader
-before its planned path took 16–20× on the same files. Decompressing is half of it (61 bytes
-per sample at LZ4's ~3 GB/s on these records, whatever the level), so on two idle cores a load
-takes about 3–4× np.load: issue 19's 2.5× is out of reach with LZ4 chunks (docs/session-format.md,
-"Load time"). Wall, at that load: imucal 1.33 s, np.load 0.17 s, Parquet 2.59 s (imucal 0.51×
-Parquet's time). Sizes against the raw arrays: none 2.27×, lz4 1.52×, zstd-1 1.26×, zstd-3
-1.23× (Parquet 0.52×); the message index records that rosbags and Foxglove need are 16 B per
-sample, 0.47× on their own, outside the compressed chunks (docs/session-format.md, "Size"), so
-0.7× is out of reach. Writing: lz4 1.30 M samples/s (5.35 per CPU second), none 1.96 (8.8),
-zstd-1 0.77 (3.4).
-Finding T15, 3.6 M samples (1 h at 1 kHz, 186 MB; load average 7–11): the metadata checksums
-cost about 0.2 ms per load (CPU 0.150–0.162 s checked vs 0.153–0.163 s unchecked; median of 12
-interleaved rounds' wall ratios 0.999×); the data-section CRC 15.6 ms of CPU, 10 % of the load's
-CPU, which is why only info and repair check it.
+Measured, 4 M samples (--samples 4000000 --rounds 3 --repeat 3 --skip-mcap), on the 2-core
+machine shared with other jobs (load average 9.7–12, so wall times are inflated 3–6×; sizes are
+exact), CPU seconds of all threads against np.load's 0.025 s: blocks zstd-3 (default) 0.326–0.339 s
+= 13–14×, its floor 0.297 s; per sample lz4 0.168–0.170 s = 6.8×; blocks lz4 10×, blocks
+uncompressed 5.2×; wall best blocks 1.37 s, per sample 0.72 s, np.load 0.146 s, Parquet 1.72 s.
+Sizes against the raw arrays: blocks zstd-3 0.514× (= Parquet's 0.52×), zstd-1 0.613×, lz4
+0.768×, none 1.004×; per sample lz4 1.521×, zstd-1 1.255×. Writing (wall, at that load): blocks
+zstd-3 1.00 M samples/s (5.2 per CPU second), per sample lz4 0.64 (4.7). The load target is
+not met by either layout: zstd decodes the block columns at ~0.9 GB/s on a core, and no codec
+that meets 0.7× decodes faster (docs/session-format.md, "Load time"). The figures of the
+per-sample layout before the block layout (10 M samples, load average 9–14): imucal 6.8–7.5×
+np.load's CPU, its floor 6.6×, the CRC 6 %.
+Finding T15, 3.6 M samples (1 h at 1 kHz, per-sample layout, 186 MB; load average 7–11): the
+metadata checksums cost about 0.2 ms per load (CPU 0.150–0.162 s checked vs 0.153–0.163 s
+unchecked; median of 12 interleaved rounds' wall ratios 0.999×); the data-section CRC 15.6 ms
+of CPU, 10 % of the load's CPU, which is why only info and repair check it.
 
     python bench/bench_store.py [--samples N] [--repeat R] [--rounds K] [--skip-mcap] [--levels 1,3]
 Needs pyarrow (pip install '.[bench]').
