@@ -97,26 +97,24 @@ def allan(tau, adev, lo, hi, model_taus, models, unit: str, title: str) -> str:
 
 
 def drift_series(t_s, values, unit: str, scale: float, title: str) -> str:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.2, 3.2))
-    v = np.asarray(values)
-    for c in range(v.shape[1]):
-        ax.plot(np.asarray(t_s) / 60.0, (v[:, c] - v[:, c].mean()) * scale, color=COLORS[c],
-                lw=0.8, label="xyz"[c])
-    ax.set_xlabel("time, min")
-    ax.set_ylabel(f"window estimate − mean, {unit}")
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=8)
-    return to_svg(fig)
+    return _about_mean(np.asarray(t_s) / 60.0, np.asarray(values), "time, min", unit, scale,
+                       title, lw=0.8)
 
 
 def versus_temperature(temp, values, unit: str, scale: float, title: str) -> str:
+    return _about_mean(temp, values, "temperature, °C", unit, scale, title, fmt=".", ms=2)
+
+
+def _about_mean(x, v, x_label: str, unit: str, scale: float, title: str,
+                fmt: str | None = None, **style) -> str:
+    """Each axis' window estimates ``v`` (N×3) less their mean, times ``scale``, against
+    ``x``: :func:`drift_series` (lines over time) and :func:`versus_temperature` (dots)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.2, 3.2))
-    for c in range(values.shape[1]):
-        ax.plot(temp, (values[:, c] - values[:, c].mean()) * scale, ".", ms=2, color=COLORS[c],
-                label="xyz"[c])
-    ax.set_xlabel("temperature, °C")
+    for c in range(v.shape[1]):
+        ax.plot(x, (v[:, c] - v[:, c].mean()) * scale, *(() if fmt is None else (fmt,)),
+                color=COLORS[c], label="xyz"[c], **style)
+    ax.set_xlabel(x_label)
     ax.set_ylabel(f"window estimate − mean, {unit}")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
