@@ -11,7 +11,14 @@ v(t) at nodes ``step_s`` apart; at rest the gyro measures the bias directly. Coo
 so a hover of a few seconds between two turns still measures the tilt the turn before it
 integrated, its σ² the recording's over the fraction of its low-pass that is clear of turns
 (interpolating across a turn and keeping 2τ clear of it, as before, left no node between turns
-3–6 s apart: a drone's z bias went unobserved for minutes). As R_i changes with
+3–6 s apart: a drone's z bias went unobserved for minutes). A stretch whose accelerometer
+holds one value for 2 s or more (a hover between manoeuvres: :func:`quasi_static_runs`) is a
+node of its own measuring the tilt by its mean direction, σ from its batch means with a 1 mrad
+floor (an accelerometer's residual bias) scaled by EM: the low-pass keeps some of a
+manoeuvre's linear acceleration (a simulated flight's grid nodes 5–15 mrad off, its hovers'
+means 0.3), so the tilt a rate error integrates from one hover to the next is seen: the
+level sensor's vertical axis shows its bias only by the tilt it integrates while a manoeuvre
+tilts it, a few milliradians between hovers. As R_i changes with
 the sensor's attitude, a bias error on any sensor axis shows in the horizontal drift sooner or
 later, including the part that is vertical at times and turns the heading. The state
 
@@ -104,6 +111,22 @@ class DriftSmootherSettings:
     tolerance."""
     gyro_cross_axis_sigma: float = 0.02
     """Prior σ of the cross-axis terms (S off the diagonal): the datasheet's ±2 %."""
+    quasi_static_acc_mps2: float | None = 0.1
+    """A stretch whose accelerometer holds one value — its 0.1 s means within this of their
+    1 s window's mean, m/s² (vibration averaged out; a linear acceleration changing by more
+    within a second left out) — for at least ``quasi_static_min_s``, clear of turns, is a
+    node of its own measuring its mean direction in frame I (:func:`quasi_static_runs`): a
+    hover between manoeuvres measures the tilt to a fraction of a milliradian where the
+    low-pass at the grid's nodes keeps the manoeuvres' linear accelerations (a simulated
+    flight: 0.3 mrad against 5-15 mrad), so the tilt a rate error integrated between two
+    hovers is seen. None: no such nodes."""
+    quasi_static_min_s: float = 2.0
+    """The shortest such stretch, s: four batch blocks of ``rest_block_s`` for the variance
+    of its mean (:func:`_mean_variance`)."""
+    quasi_static_floor_rad: float = 1.0e-3
+    """Added in quadrature to such a node's σ (each axis), rad: a calibrated accelerometer's
+    residual bias, ≈ 1 mg, is a tilt error of 1 mrad that turns with the heading in frame I;
+    the nodes' own scale above it is the recording's, by EM (at least 1)."""
 
     def __post_init__(self) -> None:
         if self.step_s is not None and not self.step_s > 0:
@@ -568,9 +591,6 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         if not np.any((nodes >= a) & (nodes < z)):
             nodes = np.append(nodes, (a + z - 1) // 2)
     nodes = np.unique(np.append(nodes, n - 1))
-    J = len(nodes)
-    tn = t[nodes]
-
     # rest measurements: the samples at rest nearer to a node than to its neighbours, of
     # the rests at least rest_min_s long (_rest_runs)
     mid = (nodes[:-1] + nodes[1:] + 1) // 2
@@ -582,6 +602,21 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         parts = _parts_in(runs, int(a), int(z))
         if sum(e - b for b, e in parts) >= m_rest:
             rest_parts[j] = (int(a), int(z), parts)
+    # quasi-static stretches: a node each, measuring the stretch's mean direction; two or
+    # more, as the tilt between them is what measures the drift (one alone only fixes frame
+    # I's starting tilt, which θ's loose prior leaves to all the nodes)
+    qs_runs = quasi_static_runs(accel, rate_hz, clean, s)
+    if len(qs_runs) < 2:
+        qs_runs = []
+    grid = nodes
+    if qs_runs:
+        nodes = np.unique(np.append(grid, [(a + z - 1) // 2 for a, z in qs_runs]))
+        at = np.searchsorted(nodes, grid)
+        rest_parts = {int(at[j]): p for j, p in rest_parts.items()}
+    J = len(nodes)
+    tn = t[nodes]
+    qs_nodes = np.searchsorted(nodes, [(a + z - 1) // 2 for a, z in qs_runs]).astype(int)
+    qs_starts = np.array([a for a, _ in qs_runs], np.int64)
     rest_nodes = sorted(rest_parts)
     # the low-pass of the samples clear of turns (normalised convolution, _lowpass_i): a node
     # measures where at least half its low-pass is such samples, its σ² the recording's over
@@ -592,7 +627,7 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         from imucal.algo.attitude.smoother import lowpass_two_way
 
         cover = lowpass_two_way(clean.astype(float)[:, None], rate_hz, tau_s)[nodes, 0]
-    acc_ok = clean[nodes] & (cover >= 0.5)
+    acc_ok = clean[nodes] & (cover >= 0.5) & np.isin(nodes, grid)
     acc_var = 1.0 / np.maximum(cover, 0.5)
     # the linearisation: c's trajectory and the constants so far (each run estimates the
     # corrections to them, with the priors kept on the totals: the guess and zero)
@@ -614,9 +649,9 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     # is used, computed in place, and summed node block by node block; every sum adds in the
     # order it did
     for _ in range(s.iterations):
-        u, sums = (_pass_whole if whole else _pass_blocks)(
+        u, sums, q_starts = (_pass_whole if whole else _pass_blocks)(
             w_rows, accel, t, rate_hz, tau_s, ~clean, d_temp if i_k is not None else None,
-            i_s is not None, nodes)
+            i_s is not None, nodes, qs_starts)
         v0 = u.mean(axis=0)
         v0 /= np.linalg.norm(v0)
         e1 = np.cross(v0, [1.0, 0.0, 0.0] if abs(v0[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -625,6 +660,10 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         h_theta = -ph @ _skew(v0)  # y = ph·(θ × v0) = −ph·[v0]×·θ
         y_acc = u[nodes] @ ph.T
         del u
+        qs_meas = [_quasi_static_measurement(w_rows, accel, t, rate_hz, a, z, q0, ph, s)
+                   for (a, z), q0 in zip(qs_runs, q_starts, strict=True)]
+        u_qs = np.ones(len(qs_runs))  # their Student-t weights and scale (EM, below)
+        scale_qs = 1.0
         # θ between nodes: ∫R_i dt·c, ∫R_i·ΔT dt·k, ∫R_i[:, i]·ω_j dt·S_ij (sums, above)
         mc = sums[:, 0]
         F = np.tile(np.eye(ns), (J - 1, 1, 1))
@@ -671,6 +710,8 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
                 if j in rest_meas:
                     at_j.append(rest_meas[j])
                 meas.append(at_j)
+            for i, (js, (ys, rs)) in enumerate(zip(qs_nodes.tolist(), qs_meas, strict=True)):
+                meas[js].append((h_acc, ys, np.diag(rs * scale_qs / u_qs[i])))
             xs, Ps = rts_compiled(F, Q, x0, P0, meas)
             ok = np.flatnonzero(acc_ok)
             if len(ok) >= 3:  # EM: σ² = E[|y − Hx|²]/2 over the smoothed distribution
@@ -680,6 +721,16 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
                 if s.accel_dof is not None:  # E-step of the scale mixture, then σ² given it
                     u_acc[ok] = (s.accel_dof + 2.0) / (s.accel_dof + r2 / sig_a ** 2)
                 sig_a = math.sqrt(max(float(np.mean(u_acc[ok] * r2)) / 2.0, 1e-10))
+            if qs_meas:  # the quasi-static nodes' own scale (at least 1) and weights, as above
+                r2q = np.empty(len(qs_meas))
+                for i, (js, (ys, rs)) in enumerate(zip(qs_nodes.tolist(), qs_meas,
+                                                       strict=True)):
+                    e = ys - h_theta @ xs[js, 0:3]
+                    tr2 = np.einsum("ij,jk,ik->i", h_theta, Ps[js, 0:3, 0:3], h_theta)
+                    r2q[i] = float(np.sum((e * e + tr2) / rs))
+                if s.accel_dof is not None:
+                    u_qs = (s.accel_dof + 2.0) / (s.accel_dof + r2q / scale_qs)
+                scale_qs = max(1.0, float(np.mean(u_qs * r2q)) / 2.0)
         if n_p:
             # abstain where the recording does not determine p (module docstring): in prior-
             # whitened coordinates, directions whose posterior variance is above half the prior's
@@ -724,6 +775,24 @@ def _parts_in(runs: list[tuple[int, int]], lo: int, hi: int) -> list[tuple[int, 
     return [(max(a, lo), min(z, hi)) for a, z in runs if a < hi and z > lo]
 
 
+def quasi_static_runs(accel: np.ndarray, rate_hz: float, clean: np.ndarray,
+                      s: DriftSmootherSettings) -> list[tuple[int, int]]:
+    """The stretches [a, z) of at least ``s.quasi_static_min_s`` whose accelerometer holds one
+    value (:attr:`DriftSmootherSettings.quasi_static_acc_mps2`: its 0.1 s means within it of
+    their 1 s window's mean, every sample of the window so) and that are ``clean`` (clear of
+    turns); none without that setting."""
+    from imucal.algo.attitude.offline_bias import rest_from_steady_numpy, steady_samples_numpy
+
+    if s.quasi_static_acc_mps2 is None or len(accel) < 3:
+        return []
+    steady = steady_samples_numpy(accel, rate_hz, 1.0, s.quasi_static_acc_mps2,
+                                  smooth_w=max(1, int(round(0.1 * rate_hz))))
+    steady = rest_from_steady_numpy(steady, rate_hz, 1.0)
+    steady &= clean
+    m = s.quasi_static_min_s * rate_hz
+    return [(a, z) for a, z in _runs(steady) if z - a >= m]
+
+
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """The runs [a, z) of True in ``mask``."""
     edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
@@ -733,22 +802,66 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts, ends, strict=True))
 
 
+def _quasi_static_measurement(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
+                              a: int, z: int, q_a: np.ndarray, ph: np.ndarray,
+                              s: DriftSmootherSettings) -> tuple[np.ndarray, np.ndarray]:
+    """A quasi-static stretch [a, z) as a measurement of frame I's tilt: the accelerometer's
+    mean direction in frame I across the vertical (``ph``'s two axes; y, 2) and the variance
+    of that mean (2; :func:`_mean_variance`'s batch means, then
+    :attr:`DriftSmootherSettings.quasi_static_floor_rad` squared added). Frame I from its
+    attitude at row a (``q_a``, the run's own) integrated over the stretch a block of
+    :data:`_BLOCK` rows at a time, each row the one the run made (the same kernel from the
+    same attitude): the same values whichever way the run was made."""
+    t = np.ascontiguousarray(t, float)
+    k = max(1, int(round(s.rest_block_s * rate_hz)))
+    n = z - a
+    total = np.zeros(3)
+    sq = np.zeros((3, 3))
+    blocks = np.empty((n // k, 3))
+    q_prev = np.asarray(q_a, float)
+    for c0 in range(a, z, _BLOCK - _BLOCK % k):
+        c1 = min(z, c0 + _BLOCK - _BLOCK % k)
+        lo = max(c0 - 1, a)
+        qb = np.empty((c1 - lo, 4))
+        _strapdown(np.ascontiguousarray(w_rows(lo, c1), float), t[lo:c1], q_prev, qb)
+        q_prev = qb[-1].copy()
+        x = kernels.rotate(qb[c0 - lo:], accel[c0:c1])
+        total += x.sum(axis=0)
+        sq += np.einsum("ni,nj->ij", x, x)
+        i0, nf = (c0 - a) // k, min(n // k, (c1 - a) // k) - (c0 - a) // k
+        if nf > 0:
+            blocks[i0:i0 + nf] = x[:nf * k].reshape(nf, k, 3).mean(axis=1)
+    mean = total / n
+    g = float(np.linalg.norm(mean))
+    y = ph @ mean / g
+    if len(blocks) >= 4:
+        var = np.var(blocks @ ph.T, axis=0, ddof=1) / len(blocks) / g ** 2
+    else:  # as _mean_variance: the per-sample variance over samples white over 0.1 s
+        cov = sq / n - np.outer(mean, mean)
+        var = np.einsum("ij,jk,ik->i", ph, cov, ph) / g ** 2 / max(
+            1.0, n / max(1.0, 0.1 * rate_hz))
+    return y, np.maximum(var, 1e-12) + s.quasi_static_floor_rad ** 2
+
+
 def _pass_whole(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float, tau_s: float,
                 leave_out: np.ndarray, d_temp: TemperatureOffset | None, scale: bool,
-                nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                nodes: np.ndarray, starts: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One run's accelerometer direction in frame I, low-passed (:func:`_lowpass_i`, N×3
-    column-major), and its drift sums (:func:`_block_drift_sums`), from the whole rate
-    ``w_rows(0, N)`` and frame I at once: the plain version of :func:`_pass_blocks`."""
+    column-major), its drift sums (:func:`_block_drift_sums`) and frame I at the rows
+    ``starts`` (K×4), from the whole rate ``w_rows(0, N)`` and frame I at once: the plain
+    version of :func:`_pass_blocks`."""
     w_b = w_rows(0, len(t))
     q_i, u = _lowpass_i(w_b, accel, t, rate_hz, None, tau_s, leave_out)
+    q_s = q_i[np.zeros(0, np.int64) if starts is None else starts].copy()
     return u, _block_drift_sums(q_i, t, w_b, None if d_temp is None else d_temp.rows(0, len(t)),
-                                scale, nodes)
+                                scale, nodes), q_s
 
 
 def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
                  tau_s: float, leave_out: np.ndarray, d_temp: TemperatureOffset | None,
-                 scale: bool,
-                 nodes: np.ndarray, block: int = 65536) -> tuple[np.ndarray, np.ndarray]:
+                 scale: bool, nodes: np.ndarray, starts: np.ndarray | None = None,
+                 block: int = 65536) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_pass_whole` a block of nodes at a time (:func:`_block_drift_sums`' blocks):
     the rate (``w_rows``), frame I (the strapdown kernel from the attitude the block before
     ended at), the rotated accelerometer and its drift sums made for the block, the
@@ -762,7 +875,10 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
 
     n = len(t)
     if n <= 12:  # too short to filter (lowpass_two_way): as it was
-        return _pass_whole(w_rows, accel, t, rate_hz, tau_s, leave_out, d_temp, scale, nodes)
+        return _pass_whole(w_rows, accel, t, rate_hz, tau_s, leave_out, d_temp, scale, nodes,
+                           starts)
+    starts = np.zeros(0, np.int64) if starts is None else np.asarray(starts, np.int64)
+    q_s = np.empty((len(starts), 4))
     t = np.ascontiguousarray(t, float)
     zero = bool(leave_out.any() and not leave_out.all())
     sos = butter_sos(rate_hz, tau_s)
@@ -797,6 +913,8 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
         _strapdown(w, t[lo:z], q_prev, qb)
         q_prev = qb[-1].copy()
         q, w = qb[a - lo:], w[a - lo:]
+        here = (starts >= a) & (starts < z)
+        q_s[here] = q[starts[here] - a]
         x = kernels.rotate(q, accel[a:z])
         if zero:
             x[leave_out[a:z]] = 0.0
@@ -813,7 +931,7 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     for a in range(0, n, _BLOCK):  # the direction: _lowpass_i's norm, a block at a time
         blk = out[a:a + _BLOCK]
         blk /= np.maximum(np.linalg.norm(blk, axis=1, keepdims=True), 1e-12)
-    return out, sums
+    return out, sums, q_s
 
 
 def _block_drift_sums(q: np.ndarray, t: np.ndarray, w_b: np.ndarray,
