@@ -129,3 +129,18 @@ def test_px4_sensor_combined_after_the_board_rotation():
     assert "TC_A_ENABLE 1" in warns[0] and "residual" in warns[0]
     for topic in ("sensor_accel", "sensor_accel_fifo"):
         assert board_frame(_px4(topic, SENS_BOARD_ROT=4, TC_A_ENABLE=1)) == (None, None, [])
+
+
+def test_an_imported_session_exports_the_board_frame_too(tmp_path):
+    """`imucal import` keeps the log's parameters: tempcal of the session turns the export
+    back as tempcal of the log does (ROLL_180 here)."""
+    log = tmp_path / "w8.bin"
+    warm_log(log, 8)
+    session = tmp_path / "w8.mcap"
+    run_here("import", log, "-o", session)
+    run_here("tempcal", session, "--order", "2", "--ardupilot", tmp_path / "s.parm")
+    run_here("tempcal", log, "--order", "2", "--ardupilot", tmp_path / "l.parm")
+    s, lg = _parm(tmp_path / "s.parm"), _parm(tmp_path / "l.parm")
+    for tag, truth in (("GYR", truth_coefficients(K_G, Q_G)), ("ACC", truth_coefficients(K_A, Q_A))):
+        assert np.abs(exported(s, tag) - truth).max() < 0.01 * np.abs(truth).max()
+        assert np.abs(exported(s, tag) - exported(lg, tag)).max() < 0.005 * np.abs(truth).max()

@@ -295,6 +295,18 @@ def _param(meta: dict, name: str, default: float) -> float:
     return v if math.isfinite(v) else default
 
 
+def _imported_log_info(meta: dict | None) -> dict:
+    """The part of a flight log's ``log_info`` :func:`board_frame` reads, from what an import
+    recorded (``source`` "FORMAT:TOPIC[INSTANCE]"), or {} for a session not imported."""
+    if not meta or "format" not in meta:
+        return {}
+    label = str(meta.get("source", "")).split(":", 1)[-1]
+    topic, _, rest = label.partition("[")
+    inst = int(rest.rstrip("]")) if rest.rstrip("]").isdigit() else None
+    return {"format": meta["format"], "metadata": meta,
+            "source": {"topic": topic, "instance": inst}}
+
+
 def board_frame(data: ImuData) -> tuple[tuple[np.ndarray, np.ndarray] | None, str | None,
                                         list[str]]:
     """How a flight log's samples map back into the board frame the flight stacks' temperature
@@ -308,7 +320,7 @@ def board_frame(data: ImuData) -> tuple[tuple[np.ndarray, np.ndarray] | None, st
     constant offset drops out of the change). PX4's sensor_combined is after the thermal
     compensation, the calibration and SENS_BOARD_ROT; its sensor_accel / sensor_gyro (and the
     FIFO topics) are the board frame before them, where TC_* apply."""
-    info = data.log_info or {}
+    info = data.log_info or _imported_log_info(getattr(data, "import_metadata", None))
     meta = info.get("metadata") or {}
     what = data.shown or "the input"
     warnings: list[str] = []

@@ -65,6 +65,9 @@ class ImuData:
     """How the samples were brought into the sensor frame when they were not recorded in it: a
     session imported from a flight log keeps the log's conversion (``imucal.import`` ``frame``);
     a flight log read directly has it in ``log_info``."""
+    import_metadata: dict | None = None
+    """A session imported from a flight log: what the import recorded of the log (its format,
+    source, parameters; the session's ``imucal.import`` metadata), else None."""
     load_warnings: list[str] = field(default_factory=list)
     """What is wrong with the input, one line each: damage the loader found in a session file
     (truncation, skipped chunks, how many samples were recovered) or a flight log, and a
@@ -212,6 +215,7 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         saturated=saturated,
         notes=notes,
         frame_note=session.metadata.get("imucal.import", {}).get("frame"),
+        import_metadata=session.metadata.get("imucal.import") or None,
         ros_topic=ROS_IMU_TOPIC if any(c.get("topic") == ROS_IMU_TOPIC and c.get("messages")
                                        for c in session.channels) else None,
     )
