@@ -1,9 +1,10 @@
 """Noise-term benchmark: the IEEE-952 fit by model selection (NNLS in σ², BIC with the τ
 correlation) — speed against the bounded nonlinear solver on the same curves, accuracy of N, K
 (and B) over many simulated still recordings with the coverage of the reported 68 % intervals,
-and `imucal drift` of 1 h at 1 kHz end to end (target ≤ 5 s).
+the noise fit's start when the sensor's filter is unknown (a CSV, a flight log) against the
+session's recorded DLPF, and `imucal drift` of 1 h at 1 kHz end to end (target ≤ 5 s).
 
-    python bench/bench_noise.py [--seeds 20] [--skip-drift]
+    python bench/bench_noise.py [--seeds 20] [--lowpass-seeds 3] [--skip-drift]
 """
 
 from __future__ import annotations
@@ -104,6 +105,63 @@ def accuracy(seeds: int) -> None:
 
 WORK = Path(__file__).resolve().parent / "_work"
 
+LOWPASS_CASES = [(1000, 0), (1000, 1), (1000, 3), (500, 3), (200, 5), (100, 6), (1000, 6),
+                 (250, 2), (500, 1)]
+"""(rate Hz, DLPF_CFG): findings T6-4's table, the slowest filter at the fastest rate, and two
+filters near the Nyquist frequency (no peak, a flattened first step)."""
+
+
+def unknown_lowpass(seeds: int, duration_s: float = 60.0) -> None:
+    """The noise fit's start with the filter unknown (a CSV, a flight log: the session with its
+    DLPF_CFG taken away) against the session's own 1/bandwidth start, on simulated still
+    sessions: the worst |N/truth − 1| of either over seeds × 3 axes, and how many axes got a
+    bias instability (none is simulated)."""
+    import dataclasses
+
+    from imucal.analysis.drift import drift
+    from imucal.io.load import load_imu
+    from imucal.sim.simulator import SimSettings, simulate
+
+    WORK.mkdir(exist_ok=True)
+    print(f"\nfilter unknown vs recorded: {seeds} seeds × 3 axes of {duration_s:g} s still "
+          "sessions (worst |N/truth − 1|; axes with an invented bias instability; the start)")
+    print(f"{'rate, DLPF':12s} {'sensor':6s} {'recorded':>9s} {'unknown':>9s} {'B rec.':>6s} "
+          f"{'B unk.':>6s} {'start, 1/bandwidth':>20s}  how")
+    for rate, dlpf in LOWPASS_CASES:
+        rows: dict[str, list] = {"gyro": [0.0, 0.0, 0, 0, set(), set()],
+                                 "accel": [0.0, 0.0, 0, 0, set(), set()]}
+        for seed in range(seeds):
+            p = WORK / f"lowpass_{rate}_{dlpf}_{seed}_{duration_s:g}.mcap"
+            if not p.exists():
+                simulate(SimSettings(scenario="static", seed=seed, duration_s=duration_s,
+                                     rate_hz=float(rate), dlpf_cfg=dlpf)).write(p)
+            d = load_imu(p)
+            assert d.config is not None and d.truth_params is not None
+            unknown = dataclasses.replace(d, config=dataclasses.replace(d.config, dlpf_cfg=None))
+            rec, unk = drift(d), drift(unknown)
+            for name, row in rows.items():
+                truth = d.truth_params["noise_effective"][f"{name}_noise_density"]
+                for k, r in ((0, rec), (1, unk)):
+                    n = np.array([np.nan if v is None else v for v in
+                                  r.sensors[name].term("white")]) / truth
+                    row[k] = max(row[k], float(np.nanmax(np.abs(n - 1))) if np.isfinite(n).any()
+                                 else math.inf)
+                    row[2 + k] += sum(v is not None for v in r.sensors[name].term("bias_instability"))
+                bw = min(mpu6050_bandwidths(dlpf))
+                row[4].add(f"{unk.sensors[name].fit_start.tau_min_s * bw:.2f}")
+                row[5].add(unk.sensors[name].fit_start.source)
+        for name, row in rows.items():
+            print(f"{f'{rate} Hz, {dlpf}':12s} {name:6s} {row[0]:9.3f} {row[1]:9.3f} "
+                  f"{row[2]:6d} {row[3]:6d} {'/'.join(sorted(row[4])):>20s}  "
+                  f"{', '.join(sorted(row[5]))}")
+
+
+def mpu6050_bandwidths(dlpf: int) -> tuple[float, float]:
+    from imucal import mpu6050
+
+    acc_bw, _, gyro_bw, _, _ = mpu6050.DLPF_TABLE[dlpf]
+    return acc_bw, gyro_bw
+
 
 def drift_1khz(repeat: int = 3) -> None:
     """`imucal drift` of a 1 h 1 kHz still session end to end (start-up, load, analysis, JSON),
@@ -139,10 +197,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--skip-drift", action="store_true")
     ap.add_argument("--only-drift", action="store_true", help="just the 1 h 1 kHz drift run")
+    ap.add_argument("--lowpass-seeds", type=int, default=3,
+                    help="seeds of the filter-unknown comparison (0: skip it)")
     a = ap.parse_args()
     if not a.only_drift:
         speed()
         accuracy(a.seeds)
+        if a.lowpass_seeds:
+            unknown_lowpass(a.lowpass_seeds)
     if not a.skip_drift:
         drift_1khz()
 
