@@ -203,8 +203,11 @@ def test_cli_reports_the_fit_start_and_takes_dlpf_or_bandwidth(pairs, tmp_path):
     human = run_here("drift", str(csv), "--kalibr", str(tmp_path / "imu.yaml")).stdout
     assert "the Allan curve peaks at" in " ".join(human.split())
     assert "low-pass peak" in (tmp_path / "imu.yaml").read_text()
-    assert_one_line_error(run_here("drift", str(session), "--dlpf", "3", check=False),
+    assert_one_line_error(run_here("drift", str(session), "--dlpf", "5", check=False),
                           "records DLPF_CFG 3", "--dlpf")
+    # the filter the session records: no contradiction (a batch of sessions and CSVs)
+    same = json.loads(run_here("drift", str(session), "--json", "--dlpf", "3").stdout)
+    assert same == ses
     assert_one_line_error(run_here("drift", str(csv), "--bandwidth-hz", "-4", check=False),
                           "--bandwidth-hz must be")
     assert_one_line_error(run_here("drift", str(csv), "--dlpf", "7", check=False),

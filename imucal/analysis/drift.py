@@ -383,11 +383,13 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
     if settings.dlpf_cfg is not None:
         source = "--dlpf"
     if dlpf is not None:
-        if bandwidth is not None:
+        if bandwidth is not None and bandwidth != dlpf_bandwidth_hz(dlpf):
+            # the same filter is no contradiction (a batch over sessions and CSVs of one board)
             given = "--dlpf" if settings.dlpf_cfg is not None else "--bandwidth-hz"
             raise ImucalError(f"{data.shown} records DLPF_CFG {dlpf} "
-                              f"({dlpf_bandwidth_hz(dlpf):g} Hz): {given} is for an input that "
-                              "does not (a CSV, an imported flight log); leave it out")
+                              f"({dlpf_bandwidth_hz(dlpf):g} Hz), not the {bandwidth:g} Hz of "
+                              f"{given}: that option is for an input that does not record its "
+                              "filter (a CSV, an imported flight log); leave it out")
         bandwidth, source = dlpf_bandwidth_hz(dlpf), "dlpf_cfg"
     n_long = max(s.stop - s.start for s in segs)
     grid = allan.tau_grid(n_long, data.rate_hz, settings.tau_spacing, settings.per_decade)
