@@ -356,7 +356,9 @@ def main() -> None:
         print(f"  {k:13s} load best {best[k]:.3f} s (median of rounds {med[k]:.3f}), CPU "
               f"{cpu[k]:.3f} s, peak extra memory {v[0]['peak_extra_bytes'] / 1e6:.0f} MB "
               f"({v[0]['peak_extra_bytes'] / raw_b:.2f}× decoded)")
-    m = None if a.skip_mcap else measure("mcap", path, parquet, 1)
+    # the mcap library's iterator over the per-sample session (a block session has a message
+    # per chunk: nothing slow to iterate)
+    m = None if a.skip_mcap else measure("mcap", per_sample(path), parquet, 1)
     # layouts and codecs: size, write and read speed of each
     levels = [int(x) for x in a.levels.split(",") if x.strip()]
     default_levels = mr.ZSTD_LEVEL, mr.BLOCK_ZSTD_LEVEL
@@ -430,8 +432,8 @@ def main() -> None:
           f"{best['parquet']:.3f} s: {best['imucal'] / best['parquet']:.2f}× and "
           f"{best['samples'] / best['parquet']:.2f}× the time")
     if m is not None:
-        r_mcap = m["best_s"] / best["imucal"]
-        print(f"  vs mcap iter_messages {m['best_s']:.2f} s: {r_mcap:.0f}× faster "
+        r_mcap = m["best_s"] / best["samples"]
+        print(f"  vs mcap iter_messages {m['best_s']:.2f} s (per-sample layout): {r_mcap:.0f}× faster "
               f"{verdict(r_mcap, 50, below=False)}")
     print("\nlayouts and chunk compression (file/raw target ≤ 0.70, write ≥ 1.0 M samples/s; "
           "load against the np.load above):")
