@@ -9,6 +9,7 @@ from __future__ import annotations
 import builtins
 import os
 import struct
+import threading
 import zlib as _zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -217,10 +218,24 @@ def decompress(data, compression: str, size: int) -> bytes:
         lz4_frame_check(data, size)
         return lz4.frame.decompress(data)
     if compression == "zstd":
+        return _zstd_decompressor().decompress(data, max_output_size=size)
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+_ZSTD = threading.local()
+"""Each thread's zstd decompressor (a context is not to be shared between threads)."""
+
+
+def _zstd_decompressor():
+    """This thread's zstd decompressor, made once: a fresh one per chunk cost about a tenth
+    of the block layout's decompression time (its context allocated and set up each time;
+    every decompress resets the context, so one that met damage decodes the next chunk)."""
+    d = getattr(_ZSTD, "d", None)
+    if d is None:
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    raise ValueError(f"unsupported chunk compression {compression!r}")
+        d = _ZSTD.d = zstandard.ZstdDecompressor()
+    return d
 
 
 # ----------------------------------------------------------------------------- LZ4 blocks
