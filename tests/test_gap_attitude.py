@@ -192,3 +192,21 @@ def test_hold_heading_turns_about_the_vertical_only():
     _, _, y1 = quat.to_euler(held)
     np.testing.assert_allclose(np.remainder(y1 - y0 - (y1[0] - y0[0]) + 1, 2 * np.pi), 1.0,
                                atol=1e-9)
+
+
+def test_smoother_after_a_piece_too_short_to_estimate():
+    """PX4's sample_log_small has one sample before a 0.16 s gap: that piece's bias σ is
+    infinite (nothing learnt), and the piece after it took it as its prior (the drift
+    smoother raised LinAlgError on the infinite prior); it now starts from its own prior, and
+    finds the quaternion filter's bias, run on the same log, to within 0.2 mrad/s with a
+    finite σ."""
+    from conftest import SHARED_DATA
+
+    from imucal.io.load import load_imu
+
+    d = load_imu(SHARED_DATA / "flight_logs" / "sample_log_small.ulg")
+    assert gap_pieces(d.t, step_cap(d.rate_hz))[0] == slice(0, 1)
+    s = fuse(d, fuse_settings("smoother"))
+    peer = fuse(d, fuse_settings("quaternion"))
+    assert np.all(np.isfinite(s.q)) and np.all(np.isfinite(s.bias_sigma[-1]))
+    assert np.abs(np.asarray(s.bias)[-1] - np.asarray(peer.bias)[-1]).max() < 2e-4

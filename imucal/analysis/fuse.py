@@ -573,7 +573,11 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
     for p in pieces:
         k = p.start
         gp, s_p, b_c = g[p], settings, None
-        if k:
+        # a piece before too short to estimate a bias (under 3 samples: σ infinite, nothing
+        # learnt; PX4's sample_log_small has one sample before a 0.16 s gap) hands over
+        # nothing: this piece starts from its own prior, as the first does
+        carry = bool(k) and bool(np.all(np.isfinite(sigma[k - 1])))
+        if carry:
             b_c = bq[k - 1]
             s_c = carried_sigma(sigma[k - 1], float(t[k] - t[k - 1]), walk)
             gp = gp - b_c
@@ -583,6 +587,7 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
                                        temp=None if temp is None else temp[p])
         if b_c is not None:
             bq[p] += b_c
+        if k:
             hold_heading(q[p], yaw_rad(q[k - 1]))
     return q, bq, sigma
 
