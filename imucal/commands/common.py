@@ -283,8 +283,8 @@ def _coverage(data: ImuData, q, name: str, unknown_rows: bool = False) -> None:
 
 
 CompressionOption = Annotated[Compression | None, typer.Option(
-    help="Chunk compression of the session file [default: zstd for the block layout, lz4 for "
-    "samples].", show_default=False)]
+    help="Chunk compression of the session file (default: zstd for the block layout, lz4 for "
+    "samples).", show_default=False)]
 LayoutOption = Annotated[Layout, typer.Option(
     help="How the session stores its samples: blocks (a message per chunk holding each field "
     "as an array, about half the size of the decoded arrays) or samples (a /imu/raw message "
