@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from conftest import ROOT, run_here
 
@@ -134,12 +135,38 @@ def test_the_permanent_yaw_note_is_a_note_not_a_warning():
     """Session 4, T17: every fuse run printed "warning: yaw comes from the gyro alone …", a
     permanent property of 6-axis fusion, on the channel of the warnings that matter; it is a
     note in the summary (the JSON keeps it in yaw_note, out of warnings)."""
-    proc = run_here("fuse", FLIGHT, "--method", "accel")
+    proc = run_here("fuse", FLIGHT, "--method", "complementary")
     assert "yaw comes from the gyro alone" not in proc.stderr, proc.stderr
     assert "note: yaw comes from the gyro alone" in proc.stdout
-    out = json.loads(run_here("fuse", FLIGHT, "--method", "accel", "--json").stdout)
+    out = json.loads(run_here("fuse", FLIGHT, "--method", "complementary", "--json").stdout)
     assert "yaw comes from the gyro alone" in out["yaw_note"]
     assert not any("yaw comes from" in w for w in out["warnings"])
+
+
+def test_accel_says_yaw_is_not_estimated_and_has_no_drift_figure(tmp_path):
+    """Session 6 T6-10: the accelerometer method reads no gyro: its yaw is 0 on every row (not
+    integrated, not drifting), and "gyro minus the rates its attitude implies" is the whole
+    turn about the vertical, not a drift: no line, null in --json (the key is kept)."""
+    att = tmp_path / "att.csv"
+    proc = run_here("fuse", FLIGHT, "--method", "accel", "-o", str(att))
+    assert "note: yaw is not estimated (0): the accelerometer gives roll and pitch only" \
+        in proc.stdout, proc.stdout
+    assert "yaw comes from the gyro" not in proc.stdout and "drift" not in proc.stdout
+    yaw = np.loadtxt(att, delimiter=",", skiprows=1, usecols=3)
+    assert np.abs(yaw).max() < 1e-9  # what the note says, on every row
+    out = json.loads(run_here("fuse", FLIGHT, "--method", "accel", "--json").stdout)
+    assert "inflight_drift" in out and out["inflight_drift"] is None
+    assert out["yaw_note"].startswith("yaw is not estimated (0)")
+
+
+def test_gyro_drift_figure_is_the_removed_bias_and_says_so():
+    """Session 6 T6-10: the gyro method integrates the gyro less its pre-flight bias, so its
+    in-flight drift is that bias by construction: the figure equals gyro_bias_estimate and the
+    human line says so."""
+    out = json.loads(run_here("fuse", FLIGHT, "--method", "gyro", "--json").stdout)
+    assert np.allclose(out["inflight_drift"]["mean"], out["gyro_bias_estimate"], atol=1e-6)
+    proc = run_here("fuse", FLIGHT, "--method", "gyro")
+    assert "by construction the pre-flight bias it removed" in proc.stdout, proc.stdout
 
 
 PRE_FLIGHT = ("gyro", "complementary", "compensation")

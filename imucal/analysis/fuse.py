@@ -69,6 +69,13 @@ from imucal.io.imu_data import ImuData
 
 YAW_NOTE = ("yaw comes from the gyro alone (6 axes have no heading reference) and drifts; "
             "roll and pitch are referenced to gravity")
+ACCEL_YAW_NOTE = "yaw is not estimated (0): the accelerometer gives roll and pitch only"
+"""fuse's yaw note for ``--method accel``, which reads no gyro (session 6 T6-10)."""
+
+
+def yaw_note(method: str) -> str:
+    """The permanent yaw note of a method's run (docs/conventions.md §3, §3.5)."""
+    return ACCEL_YAW_NOTE if method == "accel" else YAW_NOTE
 
 
 @dataclass

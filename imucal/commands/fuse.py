@@ -119,7 +119,7 @@ def fuse_cmd(
     have no heading reference). With ground truth (a simulated session, or --reference) the
     inclination RMSE is reported. The in-flight gyro drift (gyro minus the rates the attitude
     implies) is reported too."""
-    from imucal.analysis.fuse import YAW_NOTE, inclination_rmse_deg, inflight_drift
+    from imucal.analysis.fuse import inclination_rmse_deg, inflight_drift, yaw_note
     from imucal.analysis.fuse_settings import ComplementaryFuse, fuse_settings
     from imucal.api import fuse
     from imucal.io.attitude_csv import write_attitude_csv
@@ -141,7 +141,9 @@ def fuse_cmd(
     if output is not None:
         with atomic_output(output) as tmp:
             write_attitude_csv(tmp, data.t, result.q)
-    td, dr = inflight_drift(result.q, data.gyro, data.t)
+    # the accelerometer method reads no gyro: the gyro minus its rates is no drift (T6-10)
+    drift = None if result.method == "accel" else inflight_drift(result.q, data.gyro, data.t)
+    dr = None if drift is None else drift[1]
     roll, pitch, yaw = result.final_euler_deg()  # not the whole arrays (issue 19 item 5)
     obj = {
         "method": result.method,
@@ -163,9 +165,10 @@ def fuse_cmd(
         "gyro_bias_estimate": None if result.bias is None else
         np.asarray(result.bias)[-1].tolist(),
         "gyro_bias": _bias_json(data.t, result.bias, result.bias_sigma, result.bias_rows),
-        "inflight_drift": {"t_s": td.tolist(), "drift": dr.tolist(),
-                           "mean": dr.mean(axis=0).tolist()},
-        "yaw_note": YAW_NOTE,
+        "inflight_drift": None if drift is None else
+        {"t_s": drift[0].tolist(), "drift": drift[1].tolist(),
+         "mean": drift[1].mean(axis=0).tolist()},
+        "yaw_note": yaw_note(result.method),
         "notes": result.notes,
         "warnings": list(result.warnings),
     }
@@ -195,10 +198,16 @@ def fuse_cmd(
         sig = "" if result.bias_sigma is None else \
             f" ± {np.round(np.degrees(result.bias_sigma[-1]), 4).tolist()} (1σ)"
         console.print(f"  gyro bias estimate at the end: {np.round(b, 4).tolist()}{sig} deg/s")
-    console.print(f"  in-flight gyro drift (mean): "
-                  f"{np.round(np.degrees(dr.mean(axis=0)), 4).tolist()} deg/s")
+    if dr is not None:
+        # the gyro method integrates the gyro less its pre-flight bias: the figure is that
+        # bias by construction, and says so (T6-10)
+        console.print(f"  in-flight gyro drift (mean): "
+                      f"{np.round(np.degrees(dr.mean(axis=0)), 4).tolist()} deg/s"
+                      + (" (by construction the pre-flight bias it removed, 0 without one: "
+                         "it integrates the gyro less that bias)" if result.method == "gyro"
+                         else ""))
     # a permanent property of 6-axis fusion: a note, not a warning (docs/conventions.md §3)
-    console.print(f"  note: {escape(YAW_NOTE)}")
+    console.print(f"  note: {escape(yaw_note(result.method))}")
     if output is not None:
         console.print(f"[green]wrote[/] {escape(str(output))}")
 
