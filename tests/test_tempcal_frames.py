@@ -25,7 +25,8 @@ GYROFFS = np.array([0.01, -0.02, 0.005])
 SCALE = np.array([1.02, 0.98, 1.01])     # INS_ACCSCAL
 
 
-def warm_log(path, orientation: int, params: dict | None = None, scale=SCALE, seed=0):
+def warm_log(path, orientation: int, params: dict | None = None, scale=SCALE, seed=0,
+             instance: int = 0):
     """20 minutes at 50 Hz from 15 to 45 °C, the board still (upside down for ROLL_180: the
     vehicle level), logged as ArduPilot does: v = R·S·(v_board − offset)."""
     rng = np.random.default_rng(seed)
@@ -38,12 +39,13 @@ def warm_log(path, orientation: int, params: dict | None = None, scale=SCALE, se
     g_board = np.array([0.02, -0.01, 0.03]) + K_G * x + Q_G * x ** 2
     a_log = ((a_board - OFFS) * scale) @ r.T + rng.normal(0, 2e-3, (n, 3))
     g_log = (g_board - GYROFFS) @ r.T + rng.normal(0, 2e-4, (n, 3))
-    params = {"AHRS_ORIENTATION": orientation, **{f"INS_ACCSCAL_{a}": s for a, s in
+    tag = "" if instance == 0 else str(instance + 1)  # INS_ACCSCAL, INS_ACC2SCAL, …
+    params = {"AHRS_ORIENTATION": orientation, **{f"INS_ACC{tag}SCAL_{a}": s for a, s in
                                                    zip("XYZ", scale, strict=True)},
               **(params or {})}
     recs = [("PARM", (1000, k.encode(), float(v))) for k, v in params.items()]
     for i in range(n):
-        recs.append(("IMU", (2_000_000 + i * 20_000, 0, *g_log[i], *a_log[i], 0, 0,
+        recs.append(("IMU", (2_000_000 + i * 20_000, instance, *g_log[i], *a_log[i], 0, 0,
                              temp[i], 1, 1, 50, 50)))
     _df_file(path, FMTS, recs)
 
@@ -144,3 +146,18 @@ def test_an_imported_session_exports_the_board_frame_too(tmp_path):
     for tag, truth in (("GYR", truth_coefficients(K_G, Q_G)), ("ACC", truth_coefficients(K_A, Q_A))):
         assert np.abs(exported(s, tag) - truth).max() < 0.01 * np.abs(truth).max()
         assert np.abs(exported(s, tag) - exported(lg, tag)).max() < 0.005 * np.abs(truth).max()
+
+
+def test_second_imu_uses_its_own_parameters_and_names_its_number(tmp_path):
+    """IMU instance 1 (ArduPilot's IMU 2): INS_ACC2SCAL and INS_TCAL2_ENABLE are its; exporting
+    it as INS_TCAL1 is warned about."""
+    log = tmp_path / "imu2.bin"
+    warm_log(log, 2, {"INS_TCAL2_ENABLE": 1, "INS_TCAL1_ENABLE": 0}, instance=1)
+    proc = run_here("tempcal", log, "--order", "2", "--ardupilot", tmp_path / "a.parm")
+    assert "--ardupilot-imu 2" in proc.stderr and "INS_TCAL2_ENABLE was 1" in proc.stderr
+    run_here("tempcal", log, "--order", "2", "--ardupilot", tmp_path / "b.parm",
+             "--ardupilot-imu", "2")
+    p = _parm(tmp_path / "b.parm")
+    ta = truth_coefficients(K_A, Q_A)
+    got = np.array([[p[f"INS_TCAL2_ACC{k}_{ax}"] for ax in "XYZ"] for k in (1, 2, 3)])
+    assert np.abs(got - ta).max() < 0.01 * np.abs(ta).max()

@@ -143,13 +143,20 @@ def tempcal_cmd(
                                    static_json, shown=f"{session} TCLR I={inst}")
         log_accel_id = log_gyro_id = None
         data = None  # the TCLR records are the input: no samples loaded
+        log_imu: int | None = inst
     else:
         data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, imu=imu,
                           topic=topic, truth=False)
         result = tempcal(data, settings, static, static_json)
         log_accel_id, log_gyro_id = px4_device_ids(data)
+        log_imu = _ardupilot_instance(data)
     px4_accel_id = log_accel_id if px4_accel_id is None else px4_accel_id
     px4_gyro_id = log_gyro_id if px4_gyro_id is None else px4_gyro_id
+    if ardupilot is not None and log_imu is not None and log_imu + 1 != ardupilot_imu:
+        result.warnings.append(f"the samples are ArduPilot's IMU {log_imu + 1} (instance "
+                               f"{log_imu}) but --ardupilot-imu {ardupilot_imu} writes "
+                               f"INS_TCAL{ardupilot_imu}: give --ardupilot-imu {log_imu + 1} "
+                               "unless that is meant")
     if calibration is not None and static_json is not None and "temperature_model" in static_json:
         result.warnings.append(f"{calibration.name} already had a temperature model: replaced")
     obj = result.to_json()
@@ -211,6 +218,15 @@ def _print(r) -> None:
         a = max(r.truth["accel"]) * 1e3 / G0
         console.print(f"  against the simulator's truth: largest error of the fitted change "
                       f"{g:.4f} deg/s (gyro), {a:.4f} mg (accel)")
+
+
+def _ardupilot_instance(data) -> int | None:
+    """The 0-based IMU instance of an ArduPilot log's samples, else None."""
+    info = (data.log_info if data is not None else None) or {}
+    if info.get("format") != "ArduPilot DataFlash":
+        return None
+    inst = (info.get("source") or {}).get("instance")
+    return int(inst) if inst is not None else None
 
 
 def register(app) -> None:
