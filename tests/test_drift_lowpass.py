@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, make_session, run_here
+from conftest import SHARED_DATA, assert_one_line_error, make_session, run_here
 from scipy import signal
 
 from imucal import mpu6050
@@ -220,3 +220,32 @@ def test_cli_reports_the_fit_start_and_takes_dlpf_or_bandwidth(pairs, tmp_path):
 def test_settings_refuse_a_bandwidth_that_is_none(kw):
     with pytest.raises(ImucalError):
         DriftSettings(**kw)
+
+
+BROAD_TRIAL = SHARED_DATA / "broad" / "01_undisturbed_slow_rotation_A.mat"
+
+
+@pytest.mark.skipif(not BROAD_TRIAL.exists(), reason="BROAD not present")
+def test_a_real_sensors_rest_gets_one_white_noise_and_no_bias_instability():
+    """The longest rest (39 s at 285.7 Hz) of BROAD trial 01, a real IMU whose filter no file
+    records: its gyro's Allan curve rises to a peak at ≈ 35 ms. Fitted from one sample, x and
+    y got "bias instabilities" of 680 and 410 deg/h and white-noise bounds 14× the z axis'
+    density; past the peak the three axes agree and no flat term is claimed."""
+    import scipy.io as sio
+
+    from imucal.io.imu_data import ImuData
+
+    m = sio.loadmat(BROAD_TRIAL)
+    fs = float(m["sampling_rate"].item())
+    rest = ~m["movement"].ravel().astype(bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, rest.astype(int), 0]))
+    s, e = max(zip(edges[::2], edges[1::2], strict=True), key=lambda r: r[1] - r[0])
+    data = ImuData(t=np.arange(e - s) / fs, accel=np.ascontiguousarray(m["imu_acc"][s:e]),
+                   gyro=np.ascontiguousarray(m["imu_gyr"][s:e]), temp=None, rate_hz=fs,
+                   source="broad", name=BROAD_TRIAL.stem)
+    gyro = drift(data).sensors["gyro"]
+    assert gyro.fit_start.source == "adev_peak" and 0.02 < gyro.fit_start.adev_peak_s < 0.06
+    assert gyro.term("bias_instability") == [None, None, None]
+    density = [t.value if t.value is not None else t.upper_bound
+               for t in (f.terms["white"] for f in gyro.fits)]
+    assert max(density) / min(density) < 1.3, density
