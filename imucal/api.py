@@ -119,7 +119,34 @@ def tempcal(data: ImuData | str | Path, settings: TempcalSettings | None = None,
 
 
 def _data(data: ImuData | str | Path) -> ImuData:
-    return load(data) if isinstance(data, (str, Path)) else data
+    if isinstance(data, (str, Path)):
+        return load(data)  # its reader refuses what is not a number
+    _refuse_non_finite(data)
+    return data
+
+
+def _refuse_non_finite(data: ImuData) -> None:
+    """Refuse samples that are not finite (a notebook's NaN mask), in one line naming the first
+    row and the fix (session 6 T6-14). Each method would otherwise do its own thing with them
+    (a recursive filter carries one NaN into every later row; others step over it): a masked
+    sample is no sample, and imucal takes missing ones only as gaps its readers find."""
+    import numpy as np
+
+    from imucal.errors import ImucalError
+
+    arrays = {"t": data.t, "accel": data.accel, "gyro": data.gyro, "temp": data.temp}
+    bad = {k: ~np.isfinite(np.asarray(v, float)).reshape(len(data.t), -1).all(axis=1)
+           for k, v in arrays.items() if v is not None}
+    rows = np.logical_or.reduce(list(bad.values()))
+    if not rows.any():
+        return
+    first = int(np.argmax(rows))
+    which = ", ".join(k for k, b in bad.items() if b[first])
+    at = f" (t = {float(data.t[first]):.6g} s)" if np.isfinite(data.t[first]) else ""
+    raise ImucalError(
+        f"{data.shown}: {which} not finite (NaN or inf) at row {first}{at}, "
+        f"{int(rows.sum())} of {len(rows)} rows in all: imucal takes no masked samples; fill "
+        "them (e.g. np.interp over t) or pass the rows before the first one")
 
 
 def _calibration(cal: Calibration | CalibrationResult | str | Path) -> Calibration:

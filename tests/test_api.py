@@ -82,3 +82,41 @@ def test_drift_noise_density_matches_the_simulated_one(gappy_session):
     for sensor, key in (("gyro", "gyro_noise_density"), ("accel", "accel_noise_density")):
         white = np.array(r.sensors[sensor].term("white"), float)
         assert np.all(np.abs(white / truth[key] - 1) < 0.1), (sensor, white, truth[key])
+
+
+FLIGHT_LOG = __import__("pathlib").Path(__file__).resolve().parents[1] / "sample_logs" / \
+    "flight.mcap"
+
+
+@pytest.mark.parametrize("call", ["gyro", "accel", "complementary", "compensation",
+                                  "quaternion", "vqf", "vqf-offline", "smoother",
+                                  "calibrate", "drift", "tempcal"])
+def test_non_finite_samples_are_refused_naming_the_first_row(call):
+    """Session 6 T6-14: one NaN made the complementary filter's attitude NaN on every later row
+    (5899 of 5999) while the other methods stepped over it: every call taking samples refuses
+    them in one line naming the first row and the fix."""
+    d = imucal.load(FLIGHT_LOG)
+    d.accel[100, 0] = np.nan
+    d.gyro[300, 2] = np.inf
+    run = {"calibrate": imucal.calibrate, "drift": imucal.drift, "tempcal": imucal.tempcal}
+    with pytest.raises(ImucalError) as e:
+        (run[call] if call in run else lambda x: imucal.fuse(x, call))(d)
+    msg = str(e.value)
+    assert "accel not finite (NaN or inf) at row 100 (t = 0.500" in msg, msg
+    assert "2 of 5999 rows" in msg and "fill them" in msg and "\n" not in msg
+
+
+def test_the_named_fix_works_against_truth():
+    """Filling the masked sample as the message says gives the clean run's score against the
+    simulator's truth (and a finite attitude on every row)."""
+    d = imucal.load(FLIGHT_LOG)
+    clean = inclination_rmse_deg(imucal.fuse(d, "complementary").q, d.truth_q)
+    d.temp = None
+    d.accel[100] = np.nan
+    with pytest.raises(ImucalError, match="accel not finite"):
+        imucal.fuse(d, "complementary")
+    ok = np.isfinite(d.accel).all(axis=1)
+    d.accel = np.stack([np.interp(d.t, d.t[ok], d.accel[ok, j]) for j in range(3)], axis=1)
+    r = imucal.fuse(d, "complementary")
+    assert np.isfinite(r.q).all()
+    assert inclination_rmse_deg(r.q, d.truth_q) == pytest.approx(clean, abs=0.01)
