@@ -195,3 +195,48 @@ def test_gaps_counted_exactly(gappy_session):
     assert lost > 0 and d.dropped == lost
     assert d.n == sim.n_out - lost
     assert sum(s.stop - s.start for s in d.segments()) == d.n
+
+
+def _drone_vibrating(accel_range_g: int) -> SimSettings:
+    return SimSettings(scenario="drone", seed=1, duration_s=30.0, vibration_g=4.0,
+                       motor_hz=150.0, accel_range_g=accel_range_g, dlpf_cfg=3)
+
+
+def test_vibration_clips_before_the_dlpf():
+    """T6-7: the ADC saturates at the full-scale range before the digital DLPF, so a 4 g rotor
+    vibration on ±2 g leaves the filtered output inside the range (no sample at ±32767) but
+    with the clipped waveform's rectified mean: the output's mean shifts from the unclipped
+    simulation's (±16 g, the same seed: the same motion, errors and noise) by the mean shift
+    that clipping the sensed waveform at ±2 g gives."""
+    sim2, a2 = arrays(_drone_vibrating(2))
+    sim16, a16 = arrays(_drone_vibrating(16))
+    acc2 = a2["raw"][:, :3] * sim2.config.accel_scale
+    acc16 = a16["raw"][:, :3] * sim16.config.accel_scale
+    sensed = np.concatenate([b.accel for _, b in simulate(_drone_vibrating(2)).sensed()])
+    scale = sim2.config.accel_scale
+    clipped = np.clip(sensed, -32768 * scale, 32767 * scale)
+    assert (clipped != sensed).mean(axis=0)[2] > 0.05  # z (thrust axis) clips, often
+    predicted = clipped.mean(axis=0) - sensed.mean(axis=0)
+    measured = acc2.mean(axis=0) - acc16.mean(axis=0)
+    assert predicted[2] < -0.3  # m/s²: rectification pulls the 1 g axis' mean towards 0
+    assert abs(measured[2] - predicted[2]) < 0.02 * abs(predicted[2])
+    assert np.all(np.abs(measured[:2] - predicted[:2]) < 2e-3)  # x, y: within ±2 g
+    assert not (np.abs(a2["raw"][:, :3].astype(int)) >= 32767).any()  # hidden from the counts
+    # a sensed value inside the range is left as it was (the same samples as without the clip)
+    assert np.abs(sensed[:, :2]).max() < 2 * mpu6050.G0
+
+
+def test_clipped_sine_mean_matches_the_closed_form():
+    """The prediction used above, for one tone: m + A sin θ clipped at ±R has the mean
+    m − E[(m + A sin θ − R)⁺] + E[(−R − m − A sin θ)⁺], with
+    E[(A sin θ − c)⁺] = (√(A² − c²) − c·acos(c/A)) / π for |c| < A."""
+    def excess(c: float, amp: float) -> float:
+        return (math.sqrt(amp * amp - c * c) - c * math.acos(c / amp)) / math.pi if c < amp \
+            else 0.0
+
+    m, amp, r = 1.0, 4.0, 2.0  # g: 1 g + a 4 g tone on ±2 g (T6-7)
+    theta = np.linspace(0, 2 * np.pi, 1_000_000, endpoint=False)
+    numeric = np.clip(m + amp * np.sin(theta), -r, r).mean() - m
+    closed = -excess(r - m, amp) + excess(r + m, amp)
+    assert abs(numeric - closed) < 1e-6
+    assert -0.67 < closed < -0.65  # g: ≈ −0.66 g, most of the 1 g axis' mean

@@ -1,8 +1,13 @@
 """The MPU-6050 simulator: a source of sessions with known truth.
 
-The sensor is modelled as the chip works: an internal 1 kHz sample clock (with its own frequency
-error), the DLPF (2nd-order low-pass at the configured bandwidth) applied at that rate, decimation
-by SMPLRT_DIV + 1, int16 quantisation and saturation at the full-scale range. Errors, noise, bias
+The sensor is modelled in the chip's order: an internal 1 kHz sample clock (with its own frequency
+error) at which the ADC samples the sensed value (motion, rotor vibration, errors and noise) and
+saturates at the full-scale range (``--accel-range``, ``--gyro-range``); then the digital DLPF
+(2nd-order low-pass at the configured bandwidth) at that rate, decimation by SMPLRT_DIV + 1 and
+int16 quantisation of the output registers (which clip at ±32767 too). So a vibration beyond the
+range clips *before* the low-pass, and the filtered output carries the clipped waveform's
+rectified mean (a DC offset) while staying inside the range itself
+(docs/conventions.md, "Saturation"). Errors, noise, bias
 random walk, temperature dependence, the Earth's rotation and local gravity come from
 :mod:`imucal.sim.sensor_model` and :mod:`imucal.algo.gravity`; motion from
 :mod:`imucal.sim.trajectory`. Generation runs in fixed blocks, so a session of any length (or a
@@ -278,6 +283,22 @@ class SimBlock:
     omega: np.ndarray
     t: np.ndarray
     """True sample instants, s since the start."""
+
+
+@dataclass
+class SensedBlock:
+    """:meth:`Simulation.sensed`: one block at the internal rate, before the ADC."""
+
+    t: np.ndarray
+    """Sample instants, s since the start."""
+    q: np.ndarray
+    omega: np.ndarray
+    temp: np.ndarray
+    """Die temperature, °C."""
+    accel: np.ndarray
+    """Sensed specific force, m/s² (N×3), not yet saturated."""
+    gyro: np.ndarray
+    """Sensed rate, rad/s (N×3), not yet saturated."""
 
 
 class Simulation:
@@ -595,17 +616,17 @@ class Simulation:
         warmup_c = s.warmup_c if s.warmup_c is not None else 0.0  # resolved in __init__
         return s.temp_c + warmup_c * (1.0 - np.exp(-t / s.warmup_tau_s))
 
-    def blocks(self) -> Iterator[SimBlock]:
-        """Generate the session block by block (each a few seconds of output)."""
+    def sensed(self) -> Iterator[tuple[np.ndarray, SensedBlock]]:
+        """The values at the ADC's input, block by block at the internal rate: motion, rotor
+        vibration, the unit's errors and noise, before the ADC saturates them at the full-scale
+        range (``(k, block)``: the internal sample indices and what they sense). :meth:`blocks`
+        is this, saturated, filtered, decimated and quantised; it draws from the same stream
+        in between, so iterate one or the other of a Simulation, not both."""
         s, e, rng = self.settings, self.errors, self.rng
         n_int = self.n_out * self.step
         dt_int = 1.0 / self.internal_rate
         sig_a = white_sigma(s.noise.accel_noise_density, INTERNAL_RATE_HZ)
         sig_g = white_sigma(s.noise.gyro_noise_density, INTERNAL_RATE_HZ)
-        scale_a = self.config.accel_scale
-        scale_g = self.config.gyro_scale
-        t0_epoch_ns = self.start_ns
-        zi_a = zi_g = None
         rw_a = np.zeros(3)
         rw_g = np.zeros(3)
         for k0 in range(0, n_int, BLOCK):
@@ -634,6 +655,21 @@ class Simulation:
                 gyr += bg
             acc += rng.standard_normal(acc.shape) * sig_a
             gyr += rng.standard_normal(gyr.shape) * sig_g
+            yield k, SensedBlock(t, m.q, m.omega, temp, acc, gyr)
+
+    def blocks(self) -> Iterator[SimBlock]:
+        """Generate the session block by block (each a few seconds of output)."""
+        s, rng = self.settings, self.rng
+        scale_a = self.config.accel_scale
+        scale_g = self.config.gyro_scale
+        t0_epoch_ns = self.start_ns
+        zi_a = zi_g = None
+        for k, b in self.sensed():
+            t, temp, acc, gyr = b.t, b.temp, b.accel, b.gyro
+            # the ADC's full-scale range, at the internal rate, before the digital DLPF (a value
+            # inside it is left as it is: a simulation that never reaches it is unchanged)
+            np.clip(acc, -32768 * scale_a, 32767 * scale_a, out=acc)
+            np.clip(gyr, -32768 * scale_g, 32767 * scale_g, out=gyr)
             if zi_a is None:
                 zi_a = signal.sosfilt_zi(self.sos_a)[:, :, None] * acc[0]
                 zi_g = signal.sosfilt_zi(self.sos_g)[:, :, None] * gyr[0]
@@ -660,8 +696,8 @@ class Simulation:
                 counter=j.astype(np.uint32),
                 device_time_us=dev_us.astype(np.uint64),
                 log_time_ns=log_ns.astype(np.uint64),
-                q=m.q[pick],
-                omega=m.omega[pick],
+                q=b.q[pick],
+                omega=b.omega[pick],
                 t=ts,
             )
 
