@@ -67,3 +67,19 @@ def test_no_cut_blames_the_logging_configuration(tmp_path, name):
         if proc.returncode:
             assert "cut short" in proc.stderr, (size, proc.stderr)
         cut.unlink()
+
+
+def test_dataflash_cut_inside_a_record_before_any_imu_format(tmp_path):
+    """ArduPilot writes an FMT record when a type is first logged: a log cut inside a record
+    before any IMU format may have lost the IMU to the cut, so the copy comes first."""
+    from test_logs import _df_file
+
+    whole = tmp_path / "att.bin"
+    _df_file(whole, {"ATT": (0x82, "QfffHH", "TimeUS,Roll,Pitch,Yaw,ErrRP,ErrYaw")},
+             [("ATT", [1000 * k, 0.0, 0.0, 0.0, 0, 0]) for k in range(20)])
+    cut = tmp_path / "cut.bin"
+    size = whole.stat().st_size - 7
+    cut.write_bytes(whole.read_bytes()[:size])
+    assert_one_line_error(run_here("info", cut, check=False), f"cut short at byte {size}, "
+                          "before any IMU record or its FMT record (it holds: ATT, FMT)",
+                          "copy the whole log again", "LOG_BITMASK")
