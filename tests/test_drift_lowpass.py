@@ -249,3 +249,19 @@ def test_a_real_sensors_rest_gets_one_white_noise_and_no_bias_instability():
     density = [t.value if t.value is not None else t.upper_bound
                for t in (f.terms["white"] for f in gyro.fits)]
     assert max(density) / min(density) < 1.3, density
+
+
+def test_dlpf_given_for_a_csv_sets_the_motion_warnings_noise_floor(pairs):
+    """A CSV counts as DLPF 0 for the motion check (the widest floor: 8× DLPF 6's at 100 Hz);
+    with --dlpf 6 a wobble of 0.01 rad/s for 5 s, under DLPF 0's floor × 25, is warned."""
+    from dataclasses import replace
+
+    d = load_imu(pairs[100, 6][1])
+    gyro = d.gyro.copy()
+    part = (d.t > 50) & (d.t < 55)
+    gyro[part] += 0.01 * np.sin(2 * np.pi * 2.0 * d.t[part])[:, None]
+    wobbly = replace(d, gyro=gyro)
+    assert not [w for w in drift(wobbly).warnings if "the sensor moved" in w]
+    moved = [w for w in drift(wobbly, DriftSettings(dlpf_cfg=6)).warnings
+             if "the sensor moved" in w]
+    assert moved and "t = 5" in moved[0], moved

@@ -292,12 +292,16 @@ def _decimate(t: np.ndarray, v: np.ndarray, n: int):
             v[: m * k].reshape(m, k, -1).mean(axis=1))
 
 
-def motion_warning(data: ImuData, factor: float = STILL_FACTOR) -> str | None:
+def motion_warning(data: ImuData, factor: float = STILL_FACTOR,
+                   dlpf_cfg: int | None = None) -> str | None:
     """A warning when the recording is not still: some 1 s window's accelerometer or gyro
     variance (the norm over the axes) above ``factor`` × the noise floor expected for the
     sensor (:func:`noise_floor_variance`), not × the recording's own median, so motion
-    throughout is caught too."""
+    throughout is caught too. ``dlpf_cfg``: the DLPF of an input that does not record one
+    (drift's --dlpf; otherwise such an input counts as DLPF 0, the widest floor)."""
     dlpf = data.config.dlpf_cfg if data.config else None
+    if dlpf not in mpu6050.DLPF_TABLE:
+        dlpf = dlpf_cfg
     worst = None
     moving = np.zeros(0, bool)
     for ratio, centres in window_ratios(data.accel, data.gyro, data.rate_hz, dlpf):
@@ -365,7 +369,7 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
                           f"in windows of {clip.window:,} samples; record at least "
                           f"{10 * clip.window:,} samples (10 windows){smaller}")
     warnings: list[str] = []
-    moved = motion_warning(data)
+    moved = motion_warning(data, dlpf_cfg=settings.dlpf_cfg)
     if moved:
         warnings.append(moved)
     temperature = None
