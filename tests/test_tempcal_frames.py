@@ -161,3 +161,23 @@ def test_second_imu_uses_its_own_parameters_and_names_its_number(tmp_path):
     ta = truth_coefficients(K_A, Q_A)
     got = np.array([[p[f"INS_TCAL2_ACC{k}_{ax}"] for ax in "XYZ"] for k in (1, 2, 3)])
     assert np.abs(got - ta).max() < 0.01 * np.abs(ta).max()
+
+
+def test_sensor_rate_batch_samples_are_the_board_frame():
+    """INS_LOG_BAT_OPT bit 0: the batch sampler samples at sensor rate, before INS_TCAL, the
+    offsets and AHRS_ORIENTATION; otherwise it logs the corrected (body-frame) samples."""
+    from types import SimpleNamespace
+
+    from imucal.analysis.tempcal import board_frame
+
+    def log(opt):
+        return SimpleNamespace(shown="b.bin", log_info={
+            "format": "ArduPilot DataFlash", "source": {"topic": "ISBH", "instance": 0},
+            "metadata": {"param.AHRS_ORIENTATION": "8", "param.INS_LOG_BAT_OPT": str(opt),
+                         "ins_tcal_active": "1"}})
+
+    assert board_frame(log(1)) == (None, None, [])
+    frame, refusal, warns = board_frame(log(2))
+    assert frame is not None and refusal is None and any("INS_TCAL1" in w for w in warns)
+    assert np.allclose(frame[1], np.diag([1.0, -1.0, -1.0]) @ ardupilot_rotation(8).T
+                       @ np.diag([1.0, -1.0, -1.0]))

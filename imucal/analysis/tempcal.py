@@ -329,6 +329,11 @@ def board_frame(data: ImuData) -> tuple[tuple[np.ndarray, np.ndarray] | None, st
 
         inst = int((info.get("source") or {}).get("instance") or 0)
         n = inst + 1
+        if (info.get("source") or {}).get("topic") == "ISBH" and \
+                int(_param(meta, "INS_LOG_BAT_OPT", 0.0)) & 1:
+            # the batch sampler at sensor rate samples before the correction chain, after the
+            # driver's rotation only: the board frame, not temperature-corrected
+            return None, None, warnings
         if "param.AHRS_ORIENTATION" not in meta:
             warnings.append("the log records no AHRS_ORIENTATION: the exports take its IMU "
                             "samples as the board frame (AHRS_ORIENTATION 0)")
