@@ -239,3 +239,48 @@ def test_such_a_csv_is_a_recording_no_output_replaces(tmp_path, header):
     proc = run_here("export", str(tmp_path / "s.mcap"), "-o", str(p), "--force", check=False)
     assert proc.returncode != 0 and p.read_bytes() == before
     assert_one_line_error(proc, "rec.csv")
+
+
+def test_sparse_temp_interpolated_onto_the_samples(tmp_path):
+    """Session 6 T6-11: a sensor reporting °C at 1 Hz into a 100 Hz CSV (temp on every 100th
+    row) was refused as "fix or remove that row" (99 % of the recording); it is interpolated
+    linearly onto the samples, with a note, within the warm-up's curvature of the truth."""
+    truth = 25.0 + 15.0 * (1 - np.exp(-np.arange(6000) / 100.0 / 30.0))  # 60 s warm-up
+    d = still_data(truth)
+    p = tmp_path / "sparse.csv"
+    write_with_temp(p, d, [f"{v:.9g}" if i % 100 == 3 else "" for i, v in enumerate(truth)])
+    back = read_imu_csv(p)
+    assert back.temp is not None
+    inside = slice(3, 5904)  # between the first and the last filled row: the chord's error,
+    assert np.abs(back.temp - truth)[inside].max() < 0.003  # h²/8·|T''| = 0.002 °C
+    # before the first and after the last: held flat (as np.interp, the PX4 path), off by
+    # the warming over that stretch (0.07 °C/s for 0.96 s at the end)
+    assert np.abs(back.temp - truth).max() < 0.07
+    assert back.notes == ["temp filled on 60 of 6000 rows (every 1 s), interpolated linearly "
+                          "onto the samples"]
+    out = run_here("info", p).stdout
+    assert "temp filled on 60 of 6000 rows" in out, out
+
+
+@pytest.mark.parametrize("keep, needle", [
+    (lambda i: i in (10, 20, 4000, 5990), "at irregular times"),   # bunched, then a 40 s hole
+    (lambda i: i == 3000, "temp is empty on 5999 of 6000 rows: fill it"),
+    (lambda i: i % 1500 == 3, "at irregular times"),                # every 15 s: too slow
+])
+def test_irregular_sparse_temp_refused_naming_the_choices(tmp_path, keep, needle):
+    d = still_data(np.full(6000, 30.0))
+    p = tmp_path / "irregular.csv"
+    write_with_temp(p, d, ["30.5" if keep(i) else "" for i in range(6000)])
+    proc = run_here("info", p, check=False)
+    assert_one_line_error(proc)
+    assert needle in proc.stderr and "fill it, or drop the temp column" in proc.stderr, \
+        proc.stderr
+
+
+def test_a_few_empty_temp_cells_are_still_rows_to_fix(tmp_path):
+    """A full column with a dropout here and there is not a sparse one: those rows are named."""
+    d = still_data(np.full(600, 30.0))
+    p = tmp_path / "holes.csv"
+    write_with_temp(p, d, ["" if i in (5, 9) else "30.5" for i in range(600)])
+    with pytest.raises(ImucalError, match="line 7, column temp is empty or NaN; fix or remove"):
+        read_imu_csv(p)

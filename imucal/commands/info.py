@@ -141,6 +141,7 @@ def info_cmd(
         if info.get("source") == "serial-text":
             rows.append(("verified", "no: text lines carry no CRC; only their form and range "
                          "were checked"))
+    rows += [("note", n) for n in info.get("csv_notes") or []]  # a CSV's (FRD, sparse temp)
     for k, v in rows:  # every value as text: paths and metadata are never markup
         t.add_row(k, escape(str(v)), style="red" if k == "file" and info["truncated"] else None)
     console.print(t)

@@ -515,7 +515,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
         accel *= _FRD_SIGNS
         gyro *= _FRD_SIGNS
     has_temp = "temp" in cols and df[cols["temp"]].notna().any()  # an empty column: no temp
-    temp = _numeric(df, cols, "temp", path) if has_temp else None
+    temp, temp_note = _temperature(df, cols, t, path) if has_temp else (None, None)
     warned = [w for w in (cut, stepped) if w]
     if temp is not None:
         hot = check_temperature(temp, path)
@@ -524,9 +524,45 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     gaps, rate = gaps_from_time(t)
     check_rate(rate, path)
     return ImuData(t=t - t[0], accel=accel, gyro=gyro, temp=temp, rate_hz=rate, source="csv",
-                   name=path.name, gaps=gaps, notes=[FRD_CSV_NOTE] if frd else [],
+                   name=path.name, gaps=gaps,
+                   notes=[n for n in (FRD_CSV_NOTE if frd else None, temp_note) if n],
                    frame_note=_frd_frame_note() if frd else None,
                    t0_s=float(t[0]) if len(t) else 0.0, load_warnings=warned)
+
+
+SPARSE_TEMP_SPREAD = 2.0
+"""A ``temp`` filled on under half the rows (a sensor reporting °C at 1 Hz into a 200 Hz log) is
+interpolated onto the samples when its filled rows are spread regularly: no interval between
+them (nor before the first or after the last) over this many times their median interval,
+which is at most ``SPARSE_TEMP_MAX_S`` (docs/conventions.md §3.1)."""
+SPARSE_TEMP_MAX_S = 10.0
+
+
+def _temperature(df: pd.DataFrame, cols: dict, t: np.ndarray, path: Path
+                 ) -> tuple[np.ndarray, str | None]:
+    """The ``temp`` column, and a note when it was filled on a regular minority of the rows
+    and interpolated linearly onto the others (as a PX4 log's temperature is, session 6
+    T6-11); a column with a few empty cells is refused as any column is (fix those rows)."""
+    values = _numeric(df, cols, "temp", path, missing_ok=True)
+    filled = np.flatnonzero(np.isfinite(values))
+    n = values.size
+    if filled.size == n or 2 * filled.size >= n:
+        return _numeric(df, cols, "temp", path), None  # full, or the rows to fix are named
+    tf = t[filled]
+    steps = np.diff(tf)
+    step = float(np.median(steps)) if steps.size else float("inf")
+    ends = np.array([tf[0] - t[0], t[-1] - tf[-1]]) if filled.size else np.array([np.inf])
+    if filled.size < 2 or not step <= SPARSE_TEMP_MAX_S or \
+            max(float(steps.max()), float(ends.max())) > SPARSE_TEMP_SPREAD * step:
+        spread = "" if filled.size < 2 else \
+            f", at irregular times (every {_duration(step)} typically, up to " \
+            f"{_duration(max(float(steps.max()), float(ends.max())))} apart or from an end)"
+        raise ImucalError(
+            f"{path}: temp is empty on {n - filled.size} of {n} rows{spread}: fill it, or drop "
+            "the temp column")
+    return np.interp(t, tf, values[filled]), (
+        f"temp filled on {filled.size} of {n} rows (every {_duration(step)}), interpolated "
+        "linearly onto the samples")
 
 
 TEMP_REPORTED_C = (mpu6050.temperature_c(-32768), mpu6050.temperature_c(32767))
