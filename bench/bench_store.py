@@ -27,14 +27,15 @@ checksums within it too (finding T15); load ≤ 2.5× np.load, file ≤ 0.7× th
 writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap (per-sample layout: a block
 session has a message per chunk, so iter_messages is no longer the slow peer).
 
-Measured, 4 M samples (--samples 4000000 --rounds 3 --repeat 3 --skip-mcap), on the 2-core
-machine shared with other jobs (load average 9.7–12, so wall times are inflated 3–6×; sizes are
-exact), CPU seconds of all threads against np.load's 0.025 s: blocks zstd-3 (default) 0.326–0.339 s
-= 13–14×, its floor 0.297 s; per sample lz4 0.168–0.170 s = 6.8×; blocks lz4 10×, blocks
-uncompressed 5.2×; wall best blocks 1.37 s, per sample 0.72 s, np.load 0.146 s, Parquet 1.72 s.
-Sizes against the raw arrays: blocks zstd-3 0.514× (= Parquet's 0.52×), zstd-1 0.613×, lz4
-0.768×, none 1.004×; per sample lz4 1.521×, zstd-1 1.255×. Writing (wall, at that load): blocks
-zstd-3 1.00 M samples/s (5.2 per CPU second), per sample lz4 0.64 (4.7). The load target is
+Measured, 4 M samples (--samples 4000000 --rounds 3 --repeat 3 --skip-mcap, two runs), on the
+2-core machine shared with other jobs (load average 9–12, so wall times are inflated 3–6×;
+sizes are exact), CPU seconds of all threads against np.load's 0.024–0.025 s: blocks zstd-3
+(default) 0.292–0.339 s = 12.4–13.7×, its floor 0.279–0.297 s; per sample lz4 0.157–0.177 s =
+6.7–7.5×; blocks lz4 10–11×, blocks uncompressed 5.2–5.5×; best wall (load average 9) blocks
+0.377 s = 8.7× np.load's 0.043 s, per sample 0.158 s = 3.7×, Parquet 0.421 s. Sizes against the
+raw arrays: blocks zstd-3 0.514× (= Parquet's 0.52×), zstd-1 0.613×, lz4 0.768×, none 1.004×;
+per sample lz4 1.521×, zstd-1 1.255×. Writing (wall): blocks zstd-3 1.00–2.51 M samples/s
+(5.2–5.9 per CPU second), per sample lz4 0.64–3.20 (4.7–6.5). The load target is
 not met by either layout: zstd decodes the block columns at ~0.9 GB/s on a core, and no codec
 that meets 0.7× decodes faster (docs/session-format.md, "Load time"). The figures of the
 per-sample layout before the block layout (10 M samples, load average 9–14): imucal 6.8–7.5×
