@@ -284,3 +284,65 @@ def test_a_few_empty_temp_cells_are_still_rows_to_fix(tmp_path):
     write_with_temp(p, d, ["" if i in (5, 9) else "30.5" for i in range(600)])
     with pytest.raises(ImucalError, match="line 7, column temp is empty or NaN; fix or remove"):
         read_imu_csv(p)
+
+
+def _counts_csv(path, data: ImuData, offset: int = 0, over: tuple[int, int, int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """``data`` as ±2 g / ±250 deg/s int16 counts (plus ``offset``; ``over``: row, column,
+    value put in), the counts returned (accel, gyro)."""
+    ca = np.rint(data.accel / mpu6050.accel_scale(2)).astype(np.int64)
+    cg = np.rint(data.gyro / mpu6050.gyro_scale(250)).astype(np.int64)
+    table = np.c_[ca, cg] + offset
+    if over is not None:
+        table[over[0], over[1]] = over[2]
+    rows = ["t,ax,ay,az,gx,gy,gz"]
+    rows += [f"{data.t[i]:.6f}," + ",".join(str(v) for v in table[i]) for i in range(data.n)]
+    path.write_text("\n".join(rows) + "\n")
+    return ca, cg
+
+
+COUNTS = CsvUnits(accel_unit="counts", accel_range=2, gyro_unit="counts", gyro_range=250)
+
+
+def test_int16_counts_read_back_the_values_that_made_them(tmp_path):
+    d = still_data(np.full(400, 25.0))
+    p = tmp_path / "counts.csv"
+    ca, cg = _counts_csv(p, d)
+    r = read_imu_csv(p, COUNTS)
+    assert np.allclose(r.accel, ca * mpu6050.accel_scale(2))
+    assert np.allclose(r.gyro, cg * mpu6050.gyro_scale(250))
+    assert np.median(np.linalg.norm(r.accel, axis=1)) == pytest.approx(G0, rel=0.01)
+
+
+def test_a_count_outside_int16_refused_naming_its_line(tmp_path):
+    """Session 6 T6-19: one accelerometer count of 40000 (no int16 holds it) was read."""
+    d = still_data(np.full(400, 25.0))
+    p = tmp_path / "over.csv"
+    _counts_csv(p, d, over=(100, 0, 40000))
+    with pytest.raises(ImucalError) as e:
+        read_imu_csv(p, COUNTS)
+    msg = str(e.value)
+    assert "line 102, column ax is 40000, not an MPU-6050 count" in msg and "\n" not in msg
+    assert "offset-binary" not in msg and "--accel-unit" in msg
+    r = run_here("info", str(p), "--accel-unit", "counts", "--accel-range", "2",
+                 "--gyro-unit", "counts", "--gyro-range", "250", check=False)
+    assert_one_line_error(r, "not an MPU-6050 count")
+
+
+def test_offset_binary_counts_refused_naming_the_fix_which_reads_1_g(tmp_path):
+    """imu_tk's Xsens files: unsigned counts, 32768 at zero. Read as int16 they were refused
+    as 'not about 1 g: the unit does not match --accel-range', which no range fixes; the fix
+    named (subtract 32768) gives back the counts that made them."""
+    d = still_data(np.full(400, 25.0))
+    p = tmp_path / "xs.csv"
+    ca, _ = _counts_csv(p, d, offset=32768)
+    with pytest.raises(ImucalError) as e:
+        read_imu_csv(p, COUNTS)
+    msg = str(e.value)
+    assert "line 2, column ax" in msg and "\n" not in msg
+    assert "counts near 32768 at rest: unsigned/offset-binary counts? subtract 32768" in msg
+    fixed = tmp_path / "fixed.csv"
+    _counts_csv(fixed, d)
+    r = read_imu_csv(fixed, COUNTS)
+    assert np.allclose(r.accel, ca * mpu6050.accel_scale(2))
+    assert np.median(np.linalg.norm(r.accel, axis=1)) == pytest.approx(G0, rel=0.01)

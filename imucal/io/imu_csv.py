@@ -508,9 +508,15 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     check_rate_changes(t, path)
     fa, fg = units.accel_factor(), units.gyro_factor()
     accel = np.stack([_numeric(df, cols, c + suffix, path) for c in ("ax", "ay", "az")],
-                     axis=-1) * fa
+                     axis=-1)
     gyro = np.stack([_numeric(df, cols, c + suffix, path) for c in ("gx", "gy", "gz")],
-                    axis=-1) * fg
+                    axis=-1)
+    if units.accel_unit == "counts":
+        check_counts(accel, ("ax", "ay", "az"), suffix, path)
+    if units.gyro_unit == "counts":
+        check_counts(gyro, ("gx", "gy", "gz"), suffix, path)
+    accel *= fa
+    gyro *= fg
     if frd:
         accel *= _FRD_SIGNS
         gyro *= _FRD_SIGNS
@@ -563,6 +569,33 @@ def _temperature(df: pd.DataFrame, cols: dict, t: np.ndarray, path: Path
     return np.interp(t, tf, values[filled]), (
         f"temp filled on {filled.size} of {n} rows (every {_duration(step)}), interpolated "
         "linearly onto the samples")
+
+
+COUNT_SPAN = (-32768, 32767)
+"""An MPU-6050 count: an int16 (its output registers, docs/session-format.md). A CSV value
+given as counts outside it was never one: the column is in another unit, or the counts are
+unsigned (offset binary, 32768 at zero, as imu_tk's Xsens files), which read as int16 counts
+would put every rest at ±1 g + 32768 counts — no --accel-range makes that 1 g."""
+
+
+def check_counts(raw: np.ndarray, names: tuple[str, ...], suffix: str, path: Path) -> None:
+    """Refuse (ImucalError) a sensor's columns (N×3, as read, ``--…-unit counts``) holding a
+    value outside :data:`COUNT_SPAN`, naming its line and column and the likely cause: every
+    value within 0 … 65535 and the columns' median within 16384 of 32768 — unsigned
+    (offset-binary) counts — or another unit."""
+    lo, hi = COUNT_SPAN
+    out = (raw < lo) | (raw > hi)
+    if not out.any():
+        return
+    i, j = (int(k[0]) for k in np.nonzero(out))
+    said = (f"{path}: line {i + 2}, column {names[j]}{suffix} is {raw[i, j]:.6g}, not an "
+            f"MPU-6050 count (an int16, {lo} … {hi})")
+    if float(np.min(raw)) >= 0 and float(np.max(raw)) <= 2 * hi + 1 \
+            and abs(float(np.median(raw)) - 32768) <= 16384:
+        raise ImucalError(f"{said}: counts near 32768 at rest: unsigned/offset-binary counts? "
+                          "subtract 32768 from every count of that file")
+    raise ImucalError(f"{said}: are these columns in counts? Give the unit they are in "
+                      "(--accel-unit/--gyro-unit), or convert them to int16 counts")
 
 
 TEMP_REPORTED_C = (mpu6050.temperature_c(-32768), mpu6050.temperature_c(32767))
