@@ -346,3 +346,35 @@ def test_offset_binary_counts_refused_naming_the_fix_which_reads_1_g(tmp_path):
     r = read_imu_csv(fixed, COUNTS)
     assert np.allclose(r.accel, ca * mpu6050.accel_scale(2))
     assert np.median(np.linalg.norm(r.accel, axis=1)) == pytest.approx(G0, rel=0.01)
+
+
+def test_sensor_and_frd_columns_together_refused_as_ambiguous(tmp_path):
+    """Session 6 T6-17 (related): a CSV with both ax … gz and ax_frd … gz_frd was read from the
+    sensor-frame columns, the others ignored unchecked; now refused as a duplicated column is,
+    and either set alone reads the same samples (the FRD one as (x, −y, −z))."""
+    d = still_data(np.full(200, 25.0))
+    frd = np.array([1.0, -1.0, -1.0])
+    def table(with_sensor: bool, with_frd: bool) -> str:
+        head = ["t"] + (["ax", "ay", "az", "gx", "gy", "gz"] if with_sensor else []) \
+            + (["ax_frd", "ay_frd", "az_frd", "gx_frd", "gy_frd", "gz_frd"] if with_frd else [])
+        rows = [",".join(head)]
+        for i in range(d.n):
+            v = [d.t[i]] + (list(d.accel[i]) + list(d.gyro[i]) if with_sensor else []) \
+                + (list(d.accel[i] * frd) + list(d.gyro[i] * frd) if with_frd else [])
+            rows.append(",".join(f"{x:.9g}" for x in v))
+        return "\n".join(rows) + "\n"
+    both = tmp_path / "both.csv"
+    both.write_text(table(True, True))
+    with pytest.raises(ImucalError) as e:
+        read_imu_csv(both)
+    msg = str(e.value)
+    assert "both sensor-frame columns (ax, ay, az, gx, gy, gz) and FRD ones" in msg
+    assert "keep one set" in msg and "\n" not in msg
+    r = run_here("info", str(both), check=False)
+    assert_one_line_error(r, "keep one set")
+    for name, s, f in (("s.csv", True, False), ("f.csv", False, True)):
+        p = tmp_path / name
+        p.write_text(table(s, f))
+        got = read_imu_csv(p)
+        assert np.allclose(got.accel, d.accel, atol=1e-6) and np.allclose(got.gyro, d.gyro,
+                                                                           atol=1e-9)

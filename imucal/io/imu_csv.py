@@ -658,12 +658,22 @@ def _frd_frame_note() -> str:
 
 
 def _frd_header(path: Path) -> bool:
-    """The CSV names the FRD axis columns and not the sensor-frame ones."""
+    """The CSV names the FRD axis columns and not the sensor-frame ones. Both (``ax … gz``
+    and ``ax_frd … gz_frd``): refused (ImucalError) as a duplicated column is — which of the
+    two is the recording cannot be told, and they need not agree."""
     if not path.is_file() or path.stat().st_size == 0:
         return False
     header = _raw_rows(path, 0)
     names = set() if header is None else {bare_name(f) for f in header[1]}
-    return set(FRD_REQUIRED) <= names and not set(REQUIRED[1:]) & names
+    frd = sorted(set(FRD_REQUIRED[1:]) & names, key=FRD_REQUIRED.index)
+    sensor = sorted(set(REQUIRED[1:]) & names, key=REQUIRED.index)
+    if frd and sensor:
+        raise ImucalError(
+            f"{path}: the header names both sensor-frame columns ({', '.join(sensor)}) and "
+            f"FRD ones ({', '.join(frd)}): which is the recording cannot be told; keep one "
+            "set — the sensor frame's ax … gz, or a flight log's FRD ax_frd … gz_frd "
+            "(docs/conventions.md §3.1)")
+    return set(FRD_REQUIRED) <= names
 
 
 def header_fields(header: str) -> list[str]:
