@@ -25,7 +25,13 @@ from imucal.algo.attitude.gaps import (
     hold_heading,
     yaw_rad,
 )
-from imucal.analysis.fuse import fuse, gap_pieces, gap_warning, inclination_errors_deg
+from imucal.analysis.fuse import (
+    fuse,
+    gap_pieces,
+    gap_warning,
+    inclination_errors_deg,
+    merge_short_pieces,
+)
 from imucal.analysis.fuse_settings import fuse_settings
 from imucal.io.imu_data import ImuData
 from imucal.sim.simulator import SimSettings, simulate
@@ -210,3 +216,56 @@ def test_smoother_after_a_piece_too_short_to_estimate():
     peer = fuse(d, fuse_settings("quaternion"))
     assert np.all(np.isfinite(s.q)) and np.all(np.isfinite(s.bias_sigma[-1]))
     assert np.abs(np.asarray(s.bias)[-1] - np.asarray(peer.bias)[-1]).max() < 2e-4
+
+
+def test_merge_short_pieces_joins_a_short_piece_to_its_neighbour():
+    s = slice
+    assert merge_short_pieces([s(0, 1), s(1, 50), s(50, 51), s(51, 90), s(90, 92)], 10) == \
+        [s(0, 51), s(51, 92)]
+    assert merge_short_pieces([s(0, 3), s(3, 6), s(6, 9)], 10) == [s(0, 9)]
+    assert merge_short_pieces([s(0, 30), s(30, 60)], 10) == [s(0, 30), s(30, 60)]
+
+
+def test_one_sample_pieces_do_not_break_the_smoother(flight):
+    """Session 6, T6-18: a piece of one sample between two gaps (here at the start, in the
+    middle and at the end of the sample flight) was smoothed alone: its σ NaN, the next
+    piece's prior NaN, an internal error (LinAlgError). Now each joins its neighbour: the
+    attitude as accurate as with the holes alone."""
+    n = flight.n
+    keep = np.ones(n, bool)
+    keep[1:41] = False  # the first sample alone, then 0.2 s missing
+    keep[4950:5000] = keep[5001:5051] = False  # one sample between two gaps
+    keep[n - 51:n - 1] = False  # the last sample alone
+    holed = without_rows(flight, 0, 0)
+    idx = np.flatnonzero(keep)
+    holed = dataclasses.replace(
+        holed, t=flight.t[idx], accel=flight.accel[idx], gyro=flight.gyro[idx],
+        temp=None if flight.temp is None else flight.temp[idx],
+        truth_q=None if flight.truth_q is None else flight.truth_q[idx],
+        truth_omega=None if flight.truth_omega is None else flight.truth_omega[idx],
+        saturated=None if flight.saturated is None else flight.saturated[idx])
+    assert [p.stop - p.start for p in gap_pieces(holed.t, step_cap(holed.rate_hz))][:1] == [1]
+    assert holed.truth_q is not None and flight.truth_q is not None
+    r = fuse(holed, fuse_settings("smoother"))
+    assert r.bias_sigma is not None and np.isfinite(r.bias_sigma).all()
+    assert np.isfinite(r.q).all()
+    whole = rmse(fuse(flight, fuse_settings("smoother")), flight.truth_q)
+    assert rmse(r, holed.truth_q) < 1.15 * whole
+
+
+def test_the_shipped_px4_log_smooths_against_its_own_attitude():
+    """T6-18: PX4's sample_log_small (its first sample followed by a 161 ms gap: a piece of one
+    sample) crashed the smoother; docs/flight-logs.md quotes 0.0763° against the log's own
+    attitude estimate."""
+    import json
+    import subprocess
+    import sys
+
+    from conftest import SHARED_DATA
+
+    px4 = SHARED_DATA / "flight_logs" / "sample_log_small.ulg"
+    out = subprocess.run([sys.executable, "-m", "imucal", "fuse", str(px4), "--method",
+                          "smoother", "--reference", "log", "--json"],
+                         capture_output=True, text=True, check=True).stdout
+    got = json.loads(out)
+    assert got["inclination_rmse_deg"] < 0.1, got["inclination_rmse_deg"]

@@ -470,7 +470,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
     settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
     g_in = g if b_rest is None else g - b_rest
-    pieces = gap_pieces(t, step_cap(fs))
+    pieces = merge_short_pieces(gap_pieces(t, step_cap(fs)), SMOOTH_PIECE_MIN_ROWS)
     if len(pieces) == 1:  # the bias at bias_rows only (48 B per sample; issue 19 item 5)
         q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp,
                               bias_rows=bias_rows)
@@ -582,7 +582,8 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
         gp, s_p, b_c = g[p], settings, None
         # a piece before too short to estimate a bias (under 3 samples: σ infinite, nothing
         # learnt; PX4's sample_log_small has one sample before a 0.16 s gap) hands over
-        # nothing: this piece starts from its own prior, as the first does
+        # nothing: this piece starts from its own prior, as the first does (fuse merges
+        # pieces under SMOOTH_PIECE_MIN_ROWS into a neighbour before they get here)
         carry = bool(k) and bool(np.all(np.isfinite(sigma[k - 1])))
         if carry:
             b_c = bq[k - 1]
@@ -716,6 +717,27 @@ def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
     """The runs of samples between the gaps longer than ``cap_s`` (one slice when none)."""
     edges = [0, *gap_starts(t, cap_s).tolist(), len(t)]
     return [slice(a, z) for a, z in zip(edges[:-1], edges[1:], strict=True) if z > a]
+
+
+SMOOTH_PIECE_MIN_ROWS = 10
+"""A piece between two gaps with fewer samples than this is too short to smooth alone: its
+smoother has no data for its covariance (NaN σ, carried into the next piece's prior: session
+6, T6-18, an internal error on PX4's sample_log_small, whose first sample is followed by a
+161 ms gap) and would learn nothing a bias or a tilt needs from so few samples."""
+
+
+def merge_short_pieces(pieces: list[slice], min_rows: int) -> list[slice]:
+    """``pieces`` (:func:`gap_pieces`) with each one shorter than ``min_rows`` samples merged
+    into the piece before it (the first into the one after it), the method then stepping over
+    the gap between them as it does without pieces (:func:`step_cap`); one piece when all are
+    short."""
+    out: list[slice] = []
+    for p in pieces:
+        if out and (p.stop - p.start < min_rows or out[-1].stop - out[-1].start < min_rows):
+            out[-1] = slice(out[-1].start, p.stop)  # a short one joins its neighbour
+        else:
+            out.append(p)
+    return out
 
 
 def _calibration_check(data: ImuData, b: np.ndarray | None) -> list[str]:
