@@ -142,6 +142,48 @@ def test_report_shows_an_attitude_csv_from_fuse(tmp_path, flight_session):
     short.write_text("\n".join(att.read_text().splitlines()[:50]) + "\n")
     proc = run_here("report", flight_session, "--attitude", short, "-o", out, check=False)
     assert proc.returncode == 2 and "do not cover" in proc.stderr
+    # the spans and the fix (session 6 T6-9): 49 rows
+    t_short = read_attitude_csv(short)[0][-1]
+    assert f"covers 0.0 … {t_short:.1f} s of 0 … 30.0 s; write it with `imucal fuse " \
+        f"{flight_session} -o {short}`" in proc.stderr, proc.stderr
+
+
+def test_report_attitude_of_another_recording_is_warned(tmp_path, flight_session,
+                                                        multi_session):
+    """Session 6 T6-9: report --attitude showed another recording's attitude as this one's
+    without a word. The reference's gravity-at-rest check (docs/conventions.md §3.2) runs on
+    it, warned beyond 4°: its own attitude passes (its vertical agrees with the accelerometer's
+    within 2.5° at rest); a multi-position recording's is warned, by the angle between the two
+    recordings' true verticals at this one's rests (simulator truth). (Two recordings resting
+    in the same pose cannot be told apart this way.) Without a reference the caption names
+    only what is drawn."""
+    import imucal
+    from imucal.algo import quaternion as quat
+    from imucal.analysis.fuse import quasi_static, reference_on
+
+    att = tmp_path / "other_att.csv"
+    run_here("fuse", multi_session, "--method", "quaternion", "-o", att)
+    own = tmp_path / "own_att.csv"
+    run_here("fuse", flight_session, "--method", "complementary", "-o", own)
+    out = tmp_path / "r.csv"
+    proc = run_here("report", flight_session, "--attitude", own, "-o", out)
+    assert "vertical disagrees" not in proc.stderr, proc.stderr
+    proc = run_here("report", flight_session, "--attitude", att, "-o", out)
+    m = re.search(r"other_att\.csv: its vertical disagrees with the accelerometer's gravity by "
+                  r"(\d+)° at rest .*: an attitude of another recording", proc.stderr)
+    assert m, proc.stderr
+    a, b = imucal.load(flight_session), imucal.load(multi_session)
+    rest = quasi_static(a)
+    up = [quat.rotate_inverse(q, np.array([0.0, 0.0, 1.0]))
+          for q in (a.truth_q, reference_on(a, b.t, b.truth_q))]
+    true_deg = np.degrees(np.median(np.arccos(np.clip(np.sum(up[0] * up[1], 1), -1, 1))[rest]))
+    assert true_deg > 20 and abs(int(m.group(1)) - true_deg) < 3.0, (m.group(1), true_deg)
+    csv = tmp_path / "no_truth.csv"
+    run_here("export", flight_session, "-o", csv)
+    html = tmp_path / "r.html"
+    run_here("report", csv, "--attitude", own, "-o", html)
+    text = html.read_text()
+    assert "Roll, pitch, yaw (deg)." in text and "dashed: reference" not in text
 
 
 def test_report_decodes_the_session_once(tmp_path, monkeypatch, multi_session):

@@ -883,8 +883,12 @@ def attitude_on(data: ImuData, t_att: np.ndarray, q_att: np.ndarray, name: str) 
     """An attitude computed elsewhere (an attitude CSV) on the data's samples (slerp); refused
     when its times do not cover the data's."""
     q = reference_on(data, t_att, q_att, name)
-    if q is None or np.isnan(q).any():
-        raise ImucalError(f"{name}: its times do not cover the session's")
+    if q is None or np.isnan(q).any():  # the spans and the fix named (session 6 T6-9)
+        raise ImucalError(
+            f"{name}: its times do not cover {data.shown}'s: it covers {float(t_att[0]):.1f} … "
+            f"{float(t_att[-1]):.1f} s of 0 … {data.duration_s:.1f} s"
+            + (" (with rows of no attitude)" if np.isnan(q_att).any() else "")
+            + f"; write it with `imucal fuse {data.shown} -o {name}`")
     return FuseResult("attitude file", q, None)
 
 

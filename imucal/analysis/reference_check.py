@@ -26,6 +26,14 @@ DISAGREE_DEG = 20.0
 """A reference whose vertical is further than this (median over the rest samples) from the
 accelerometer's is not in the documented convention, or not of this recording."""
 
+ATTITUDE_DISAGREE_DEG = 4.0
+"""An attitude CSV (``report --attitude``, docs/conventions.md §3.5) shown as this recording's
+whose vertical is further than this from the accelerometer's at rest is warned. Fused from the
+recording itself an attitude agrees far closer: within 2.5° by every method but gyro (the
+sample flight, a simulated flight, test.BIN, sample_log_small.ulg, multi_position), which
+integrates without gravity (7.6° after multi_position's 3 minutes); the sample flight's
+smoother attitude shown for test.BIN is 5.2° off (session 6 T6-9)."""
+
 MIN_REST_SAMPLES = 20
 """Fewer rest samples with a known reference attitude than this: no check."""
 
@@ -102,25 +110,29 @@ def vertical_disagreement(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndarray
 
 
 def check_reference_vertical(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndarray,
-                             rest_s: float, name: str) -> str | None:
+                             rest_s: float, name: str, limit_deg: float = DISAGREE_DEG,
+                             doubt: str | None = None) -> str | None:
     """Refuse (ImucalError) a reference (N×4 on the data's samples, NaN where unknown) whose
     vertical disagrees with the accelerometer's at rest by more than :data:`DISAGREE_DEG` while
     another common convention (:data:`READINGS`) agrees within it (and within half the
     documented reading's angle): the error names that convention and the fix. A warning (the
     returned text) when no reading fits; None when the reference agrees, or there is too
-    little rest to tell."""
+    little rest to tell. ``limit_deg``, ``doubt``: the angle warned beyond and the warning's
+    question, for an attitude CSV (:data:`ATTITUDE_DISAGREE_DEG`)."""
     found = vertical_disagreement(accel, q_ref, rest)
     if found is None:
         return None
     documented, others = found
-    if documented <= DISAGREE_DEG:
+    if documented <= limit_deg:
         return None
     best, reading = others[0]
     said = (f"{name}: its vertical disagrees with the accelerometer's gravity by "
             f"{documented:.0f}° at rest (median over {rest_s:.1f} s of rest)")
-    if best <= DISAGREE_DEG and best <= documented / 2:
+    if documented > DISAGREE_DEG and best <= DISAGREE_DEG and best <= documented / 2:
         raise ImucalError(f"{said}, but agrees within {best:.1f}° read as {reading.name}: "
                           f"{reading.fix} (docs/conventions.md §2, §3.2)")
+    if doubt is not None:
+        return f"{said}: {doubt}"
     return (f"{said}; no common mix-up (scalar last, inverse, NED, FRD) fits either: is it "
             "this recording's, with the sensor mounted as recorded? Its inclination RMSE "
             "measures that disagreement (the convention: docs/conventions.md §2, §3.2)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -256,18 +256,33 @@ def load_reference(data: ImuData, reference: Path | None):
     return q
 
 
-def _vertical(data: ImuData, q: np.ndarray, name: str) -> None:
+def _vertical(data: ImuData, q: np.ndarray, name: str, **attitude: Any) -> None:
     """A reference CSV whose vertical contradicts the accelerometer's at the rests: refused
     when another common convention fits (scalar last, NED, FRD …), else warned (stderr and
-    the --json "warnings"); imucal/analysis/reference_check.py."""
+    the --json "warnings"); imucal/analysis/reference_check.py. ``attitude``: the limit and
+    question of an attitude CSV (:func:`check_attitude_vertical`)."""
     from imucal.analysis.fuse import quasi_static
     from imucal.analysis.reference_check import check_reference_vertical
 
     rest = quasi_static(data)
-    w = check_reference_vertical(data.accel, q, rest, float(rest.sum()) / data.rate_hz, name)
+    w = check_reference_vertical(data.accel, q, rest, float(rest.sum()) / data.rate_hz, name,
+                                 **attitude)
     if w:
         warn(w)
         data.load_warnings.append(w)
+
+
+def check_attitude_vertical(data: ImuData, q: np.ndarray, name: str) -> None:
+    """``report --attitude``: the reference's gravity-at-rest check (docs/conventions.md §3.2)
+    for an attitude CSV shown as this recording's, warned from a closer angle (session 6
+    T6-9; imucal/analysis/reference_check.py ATTITUDE_DISAGREE_DEG). ``data``: the samples
+    the attitude was fused from (calibrated when the report applies a calibration)."""
+    from imucal.analysis.reference_check import ATTITUDE_DISAGREE_DEG
+
+    _vertical(data, q, name, limit_deg=ATTITUDE_DISAGREE_DEG,
+              doubt=f"an attitude of another recording (or fused with another calibration, or "
+                    f"by --method gyro, which drifts)? Write it with `imucal fuse {data.shown} "
+                    f"-o {name}`")
 
 
 def _coverage(data: ImuData, q, name: str, unknown_rows: bool = False) -> None:

@@ -105,6 +105,11 @@ def report_cmd(
     att = None
     if attitude is not None:
         att = attitude_on(raw, *read_attitude_csv(attitude), str(attitude))
+        from imucal.commands.common import check_attitude_vertical
+        from imucal.io.calibration_file import apply_calibration
+
+        check_attitude_vertical(raw if cal is None else apply_calibration(raw, cal), att.q,
+                                str(attitude))
     info = describe_session(session, raw, decoded) if decoded is not None else None
     del decoded  # the session's raw arrays are not needed further: not kept through the
     # analysis (90 B per sample; issue 19 item 5)

@@ -219,8 +219,9 @@ def attitude_section(report: Report, data, fused, q_true=None, rmse=None,
             ref, err = reference_rows(fused.q, q_true, ok)
             # yaw of 6-axis filters has an arbitrary start: show it relative to the reference
             eul[:, 2] += ref[0, 2] - eul[0, 2]
-    s.plot(plots.attitude(data.t, eul, ref, err, fused.method),
-           "Roll, pitch, yaw (deg); dashed: reference; bottom: inclination error.")
+    s.plot(plots.attitude(data.t, eul, ref, err, fused.method),  # names only what is drawn
+           "Roll, pitch, yaw (deg)"
+           + ("; dashed: reference; bottom: inclination error." if ref is not None else "."))
     if rmse is not None:
         s.text(f"Inclination RMSE against the reference: {rmse:.3f}°.")
     s.text("Yaw comes from the gyro alone (6 axes have no heading reference) and drifts.", "note")
