@@ -26,6 +26,7 @@ from imucal.algo.attitude.gaps import (
     yaw_rad,
 )
 from imucal.analysis.fuse import (
+    SMOOTH_PIECE_MIN_ROWS,
     fuse,
     gap_pieces,
     gap_warning,
@@ -100,7 +101,9 @@ def test_smoother_takes_a_short_piece_after_a_gap(still, tail):
     assert r.q.shape == (data.n, 4) and np.all(np.isfinite(r.q))
     assert data.truth_q is not None
     e = inclination_errors_deg(r.q, data.truth_q)
-    assert e[:-tail].max() < 1.0 and any("pieces" in n for n in r.notes)
+    assert e[:-tail].max() < 1.0
+    # a piece under SMOOTH_PIECE_MIN_ROWS joins the one before it (T6-18): one piece
+    assert any("pieces" in n for n in r.notes) == (tail >= SMOOTH_PIECE_MIN_ROWS)
 
 
 # ------------------------------------------------------------- the bias carried across gaps
