@@ -94,7 +94,9 @@ def test_a_filter_near_nyquist_ends_where_the_slope_reaches_white(ratio):
     else:
         assert peak is not None
     white = _adev(rng.standard_normal(400_000), rate)
-    assert lowpass_end(white.tau, white.adev[:, 0]) is None
+    assert lowpass_end(white.tau, white.adev[:, 0]) == white.tau[0]
+    walk = _adev(np.cumsum(rng.standard_normal(400_000)), rate)  # no white part at all
+    assert lowpass_end(walk.tau, walk.adev[:, 0]) is None
 
 
 def test_a_short_recordings_wobble_is_not_a_lowpass():

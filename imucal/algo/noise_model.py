@@ -251,9 +251,8 @@ band-limit term)."""
 
 def lowpass_end(tau: np.ndarray, adev: np.ndarray) -> float | None:
     """For a curve without a low-pass peak: the first τ (s) from which its slope to the next
-    τ is at most ``WHITE_SLOPE``, within τ ≤ ``LOWPASS_SEARCH_MAX_S``; None when that is the
-    first τ (the samples are white at their own spacing) or no τ there (no white part to
-    start at)."""
+    τ is at most ``WHITE_SLOPE``, within τ ≤ ``LOWPASS_SEARCH_MAX_S`` — the first τ when the
+    samples are white at their own spacing; None when no τ there is (no white part)."""
     tau = np.asarray(tau, float)
     adev = np.asarray(adev, float)
     ok = np.isfinite(adev) & (adev > 0) & (tau <= LOWPASS_SEARCH_MAX_S)
@@ -262,7 +261,7 @@ def lowpass_end(tau: np.ndarray, adev: np.ndarray) -> float | None:
         return None
     slope = np.diff(np.log(a)) / np.diff(np.log(t))
     steep = np.flatnonzero(slope <= WHITE_SLOPE)
-    return float(t[steep[0]]) if steep.size and steep[0] > 0 else None
+    return float(t[steep[0]]) if steep.size else None
 
 
 def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,

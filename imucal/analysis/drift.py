@@ -14,6 +14,7 @@ from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_window_means, column_mean_std
 from imucal.algo.noise_model import (
     LOWPASS_PEAK_FACTOR,
+    LOWPASS_SEARCH_MAX_S,
     WHITE_SLOPE,
     NoiseFit,
     NoiseFitSettings,
@@ -46,7 +47,9 @@ class FitStart:
     ``adev_slope`` (the filter unknown and the curve does not rise, but falls slower than
     τ^−½ at first: where its slope first reaches WHITE_SLOPE, the latest axis'), ``white``
     (the filter unknown and the curve falls as τ^−½ from one sample: no low-pass seen, the fit
-    starts at the first τ)."""
+    starts at the first τ), ``no_white`` (the filter unknown and some axis' curve neither
+    peaks nor falls as τ^−½ within τ ≤ LOWPASS_SEARCH_MAX_S — no white part to start at —:
+    the fit starts at the first τ)."""
     adev_peak_s: float | None
     """The low-pass peak of the Allan curve (the latest of the axes'), s; None: none seen."""
     bandwidth_hz: float | None = None
@@ -68,6 +71,10 @@ class FitStart:
                     f"than τ^−½ until there (its slope first reaches {WHITE_SLOPE:g}; a filter "
                     "near the Nyquist frequency), so the fit starts there (give --dlpf or "
                     "--bandwidth-hz if known)")
+        if self.source == "no_white":
+            return (f"{start}: the low-pass is not recorded and the Allan curve shows no white "
+                    "noise to start past it (no peak, and it does not fall as τ^−½ within "
+                    f"{LOWPASS_SEARCH_MAX_S:g} s): the terms are read from the first τ")
         return (f"{start}: the low-pass is not recorded and the Allan curve falls as τ^−½ "
                 "from one sample (the samples are white at their own spacing)")
 
@@ -81,6 +88,8 @@ class FitStart:
         if self.source == "adev_slope":
             return (f"τ ≥ {_ms(self.tau_min_s)} (where the Allan curve first falls as τ^−½; "
                     "the filter is not recorded)")
+        if self.source == "no_white":
+            return "τ from one sample (no white noise seen within 1 s; the filter is not recorded)"
         return "τ from one sample (no low-pass seen; the filter is not recorded)"
 
     def to_json(self) -> dict:
@@ -105,9 +114,12 @@ def fit_start(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray, bandwidth_hz: 
         return FitStart(1.0 / bandwidth_hz, source, peak, bandwidth_hz)
     if peak is not None:
         return FitStart(LOWPASS_PEAK_FACTOR * peak, "adev_peak", peak)
-    ends = [e for c in range(adev.shape[1]) if (e := lowpass_end(tau, adev[:, c])) is not None]
-    if ends:
-        return FitStart(max(ends), "adev_slope", None)
+    ends = [lowpass_end(tau, adev[:, c]) for c in range(adev.shape[1])]
+    if any(e is None for e in ends) or not len(tau):
+        return FitStart(0.0, "no_white", None)
+    end = max(e for e in ends if e is not None)
+    if end > tau[0]:
+        return FitStart(end, "adev_slope", None)
     return FitStart(0.0, "white", None)
 
 
