@@ -516,6 +516,11 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
                              data.accel[iv.start:iv.start + settings.samples_per_pose].mean(0),
                              iv.label) for iv in ivs if iv.samples >= settings.samples_per_pose]
     _check_saturation(data, ivs)
+    from imucal.analysis.saturation import hidden_clipping_warning
+
+    clipped = None if accel_only else hidden_clipping_warning(data)  # (reads the gyro)
+    if clipped is not None:
+        warnings.append(clipped)
     six_means, chosen = _six_means(ivs)
     have_six = len(six_means) == 6
     method = settings.method

@@ -355,8 +355,12 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE,
 def input_warnings(data: ImuData, s: FuseSettings) -> list[str]:
     """What the recording itself makes of a method's attitude, whatever its parameter: gaps
     the filters step over, an attitude beyond the method's angle form (:func:`euler_form_warning`),
-    samples slower than an MPU-6050 runs. Said by fuse and, for the method it sweeps, by sweep."""
-    out = [w for w in (gap_warning(data, s.method), euler_form_warning(data, s)) if w is not None]
+    a signal that may have clipped before the DLPF (imucal/analysis/saturation.py), samples
+    slower than an MPU-6050 runs. Said by fuse and, for the method it sweeps, by sweep."""
+    from imucal.analysis.saturation import hidden_clipping_warning
+
+    out = [w for w in (gap_warning(data, s.method), euler_form_warning(data, s),
+                       hidden_clipping_warning(data)) if w is not None]
     if data.rate_hz < mpu6050.MIN_RATE_HZ:
         out.append(
             f"the samples come at {data.rate_hz:.3g} Hz, below the slowest an MPU-6050 runs "

@@ -58,7 +58,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                         gap_count=0,
                         gaps=[], gaps_truncated=False, source=session.config.source,
                         temperature_c=None,
-                        saturated_samples=0)
+                        saturated_samples=0, possibly_clipped=False, clipping_warning=None)
             return info
         return describe_session(path, from_session(session), session)
     else:
@@ -134,3 +134,8 @@ def _add_data(info: dict, data: ImuData) -> None:
         saturated_samples=int(data.saturated.any(axis=1).sum()) if data.saturated is not None
         else 0,
     )
+    # a DLPF's output can hide clipping before it (docs/conventions.md, "Saturation")
+    from imucal.analysis.saturation import hidden_clipping_warning
+
+    clipped = hidden_clipping_warning(data)
+    info.update(possibly_clipped=clipped is not None, clipping_warning=clipped)

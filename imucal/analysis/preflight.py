@@ -255,6 +255,11 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
         if other is not None:  # the file written would keep that board's matrices (session 4 T14)
             warnings.append(other + "; the file written keeps its accelerometer part and gyro "
                             "matrix under the new bias")
+    from imucal.analysis.saturation import hidden_clipping_warning
+
+    clipped = hidden_clipping_warning(data)  # idling motors' vibration clipped before the DLPF
+    if clipped is not None:
+        warnings.append(clipped)
     temp_end: float | None = None
     temp_change: float | None = None
     if temp_s is not None and data.temp is not None:

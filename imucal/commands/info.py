@@ -56,6 +56,8 @@ def info_cmd(
         warn(damage_message(session.name, info["truncation"], info["samples"],
                             info["recovered_bytes"], info["file_bytes"],
                             info.get("lost_messages")))
+    if info.get("clipping_warning"):
+        warn(info["clipping_warning"])
     if info.get("log") is None:
         for note in info.get("notes") or []:  # a session's damaged metadata values
             warn(f"{session.name}: {note}")
@@ -87,6 +89,8 @@ def info_cmd(
         rows.append(("temperature", f"{tc['min']:.2f} … {tc['max']:.2f} °C"))
     if info["saturated_samples"]:
         rows.append(("saturated", f"{info['saturated_samples']} samples at a range limit"))
+    if info.get("possibly_clipped"):
+        rows.append(("clipping", "may have clipped before the low-pass (see the warning)"))
     cfg = info.get("config")
     if cfg:
         rows += [
