@@ -392,3 +392,12 @@ def test_report_decides_still_as_drift_does(tmp_path):
     decided = plan.still_fraction(raw, float(quasi_static(raw, min_s=1.0).mean()))
     assert decided < plan.STILL_FRACTION <= quasi_static(raw, min_s=1.0).mean()
     assert plan.still_fraction_of_counts(counts) == decided
+
+
+def test_report_accel_attitude_says_yaw_is_not_estimated(tmp_path, flight_session):
+    """Session 6 T6-10 in the report: the accelerometer method's yaw is 0, not gyro-drifted."""
+    html = tmp_path / "r.html"
+    run_here("report", flight_session, "--method", "accel", "-o", html)
+    text = html.read_text()
+    assert "Yaw is not estimated (0): the accelerometer gives roll and pitch only." in text
+    assert "Yaw comes from the gyro alone" not in text

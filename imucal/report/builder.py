@@ -224,7 +224,10 @@ def attitude_section(report: Report, data, fused, q_true=None, rmse=None,
            + ("; dashed: reference; bottom: inclination error." if ref is not None else "."))
     if rmse is not None:
         s.text(f"Inclination RMSE against the reference: {rmse:.3f}°.")
-    s.text("Yaw comes from the gyro alone (6 axes have no heading reference) and drifts.", "note")
+    from imucal.analysis.fuse import ACCEL_YAW_NOTE  # not estimated (session 6 T6-10)
+
+    s.text(ACCEL_YAW_NOTE.capitalize() + "." if fused.method == "accel" else
+           "Yaw comes from the gyro alone (6 axes have no heading reference) and drifts.", "note")
     for w in getattr(fused, "warnings", None) or []:  # what fuse warns (session 4, T7)
         s.text("warning: " + w, "note")
 
