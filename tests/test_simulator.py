@@ -240,3 +240,37 @@ def test_clipped_sine_mean_matches_the_closed_form():
     closed = -excess(r - m, amp) + excess(r + m, amp)
     assert abs(numeric - closed) < 1e-6
     assert -0.67 < closed < -0.65  # g: ≈ −0.66 g, most of the 1 g axis' mean
+
+
+def _spun_up(gyro_range_dps: int):
+    """A flight whose rates are 4× the scenario's (≈ 500 deg/s peaks), at a gyro range."""
+    sim = simulate(SimSettings(scenario="flight", seed=1, duration_s=30.0,
+                               gyro_range_dps=gyro_range_dps))
+    evaluate = sim.trajectory.evaluate
+
+    def faster(t):
+        m = evaluate(t)
+        m.omega = 4.0 * m.omega
+        return m
+
+    sim.trajectory.evaluate = faster
+    return sim
+
+
+def test_gyro_clips_before_the_dlpf():
+    """The gyro's ADC saturates at its range before the DLPF too: at ±250 deg/s the output's
+    mean differs from the ±2000 deg/s one's by the clipped sensed rate's mean shift (x 1.95,
+    y −0.66 deg/s here, 7.5 % and 2.5 % of the samples clipped; z stays inside and unchanged)."""
+    outs = {}
+    for r in (250, 2000):
+        sim = _spun_up(r)
+        raw = np.concatenate([b.raw for b in sim.blocks()])
+        outs[r] = raw[:, 4:7] * sim.config.gyro_scale
+    sensed = np.concatenate([b.gyro for _, b in _spun_up(250).sensed()])
+    lim = 32768 * mpu6050.gyro_scale(250)
+    clipped = np.clip(sensed, -lim, lim)
+    predicted = clipped.mean(axis=0) - sensed.mean(axis=0)
+    measured = outs[250].mean(axis=0) - outs[2000].mean(axis=0)
+    assert (clipped != sensed).mean() > 0.01
+    assert np.abs(predicted).max() > math.radians(0.5)
+    assert np.allclose(measured, predicted, atol=math.radians(0.02))
