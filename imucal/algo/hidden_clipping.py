@@ -86,16 +86,19 @@ def hidden_clipping(accel: np.ndarray, gyro: np.ndarray | None, rate_hz: float,
     step = w * max(1, CHUNK_ROWS // w)  # whole windows a chunk at a time: bounded temporaries
     for i in range(0, len(accel), step):
         a = accel[i:i + step]
-        near[:3] += np.count_nonzero(np.abs(a) >= a_lim, axis=0)
-        if g_lim is not None:
-            assert gyro is not None
-            near[3:] += np.count_nonzero(np.abs(gyro[i:i + step]) >= g_lim, axis=0)  # NaN: no
+        for k in range(3):  # column by column: faster than one count along an axis
+            near[k] += np.count_nonzero(np.abs(a[:, k]) >= a_lim)
+            if g_lim is not None:
+                assert gyro is not None
+                near[3 + k] += np.count_nonzero(np.abs(gyro[i:i + step, k]) >= g_lim)  # NaN: no
         n = len(a) // w
         if n:
-            blocks = a[: n * w].reshape(n, w, 3) / g0_mps2
-            mean_mag.append(np.linalg.norm(blocks.mean(axis=1), axis=1))
-            change.append(np.sqrt(np.mean(np.sum(np.diff(blocks, axis=1) ** 2, axis=2), axis=1)
-                                  / 2.0))
+            blocks = a[: n * w].reshape(n, w, 3)
+            mean_mag.append(np.linalg.norm(blocks.mean(axis=1), axis=1) / g0_mps2)
+            step2 = np.diff(blocks, axis=1)
+            np.square(step2, out=step2)
+            ss = step2[:, :, 0] + step2[:, :, 1] + step2[:, :, 2]
+            change.append(np.sqrt(ss.mean(axis=1) / 2.0) / g0_mps2)
     rest = vib = None
     if mean_mag:
         mags, changes = np.concatenate(mean_mag), np.concatenate(change)
