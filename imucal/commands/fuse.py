@@ -118,7 +118,8 @@ def fuse_cmd(
     Roll and pitch are referenced to gravity; yaw comes from the gyro alone and drifts (6 axes
     have no heading reference). With ground truth (a simulated session, or --reference) the
     inclination RMSE is reported. The in-flight gyro drift (gyro minus the rates the attitude
-    implies) is reported too."""
+    implies) is reported too (not for --method accel, which reads no gyro and estimates no
+    yaw)."""
     from imucal.analysis.fuse import inclination_rmse_deg, inflight_drift, yaw_note
     from imucal.analysis.fuse_settings import ComplementaryFuse, fuse_settings
     from imucal.api import fuse
