@@ -109,6 +109,9 @@ def read(b: Blocks, data: bytes, tmp: Path):
         assert np.array_equal(s.truth.q, b.q[tc]) and np.array_equal(s.truth.omega, b.omega[tc])
     if s.samples < N or (s.truth is not None and len(s.truth.counter) < N):
         assert s.truncated  # a loss is never silent
+    if s.truth is not None:  # the truth its recovered samples lack is counted (T6-21)
+        lacking = s.samples - int(np.isin(s.counter, s.truth.counter).sum())
+        assert s.lost_messages.get(ss.TRUTH_TOPIC, 0) >= lacking
     lines = [str(w.message) for w in caught if "recovered" in str(w.message)]
     assert len(lines) == (1 if s.truncated else 0) and "\n" not in "".join(lines)
     return s

@@ -1640,7 +1640,9 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     config = _config(r, path)
     metadata = dict(r.metadata)
     lost_before, lost_after = _lost_at_edges(r, sample_ids[0], metadata)
-    lost_messages = _lost_messages(r, metadata)
+    lost_messages = _lost_messages(r, metadata, s["counter"],
+                                   truth.counter if truth is not None else
+                                   np.empty(0, np.uint32) if truth_ids else None)
     channels = []
     for c in sorted(r.channels.values(), key=lambda c: c.id):
         schema = r.schemas.get(c.schema_id)
@@ -1680,12 +1682,18 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     )
 
 
-def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]]) -> dict[str, int]:
+def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]], counter: np.ndarray,
+                   truth_counter: np.ndarray | None) -> dict[str, int]:
     """Messages lost to the damage, per topic of imucal's own channels (samples, truth, poses;
     in :data:`LOST_WORDS` order): the verified summary's count minus the messages read, or —
     without one — the messages missing from the kept sequence numbers (imucal's writer numbers
     a channel's messages from 0; after the last kept one nothing can be known); plus the
-    ``lost_messages`` a repair of this file recorded (docs/session-format.md)."""
+    ``lost_messages`` a repair of this file recorded (docs/session-format.md).
+
+    Ground truth is one message per sample (the same counter): in a damaged file (or a repaired
+    copy) at least as many truth messages are lost as recovered samples lack theirs
+    (``truth_counter``: the truth read, None without a truth channel) — what a file cut before
+    its last truth chunks lost, though nothing after the cut can be counted (finding T6-21)."""
     lost: dict[str, int] = {}
     rep = metadata.get(ss.REPAIR_METADATA, {})
     if "lost_messages" in rep:
@@ -1721,6 +1729,14 @@ def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]]) -> dict[str,
                 continue
             if missing:
                 lost[topic] = lost.get(topic, 0) + missing
+    if truth_counter is not None and (r.truncated or ss.REPAIR_METADATA in metadata):
+        k = len(truth_counter)
+        if k <= len(counter) and np.array_equal(counter[:k], truth_counter):
+            without = len(counter) - k  # the usual cut: the truth stops before the samples
+        else:
+            without = len(counter) - int(np.count_nonzero(np.isin(counter, truth_counter)))
+        if without > lost.get(ss.TRUTH_TOPIC, 0):
+            lost[ss.TRUTH_TOPIC] = without
     order = list(LOST_WORDS)
     return dict(sorted(lost.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order
                                                       else len(order), kv[0])))
