@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, run_here
+from conftest import SHARED_DATA, assert_one_line_error, run_here
 
 from imucal.algo import quaternion as quat
 from imucal.io.imu_csv import write_reference_csv
@@ -81,13 +81,19 @@ def test_the_documented_reference_is_scored_without_a_word(session, tmp_path):
 @pytest.mark.parametrize("wrong", list(WRONG))
 def test_a_reference_in_another_convention_is_refused_naming_it(session, tmp_path, wrong):
     t, q = _truth(session)
-    if wrong in ("world → sensor", "FRD body → NED") and session.stem == "flight":
-        # at level rests the inverse tilts as little as the truth, and FRD → NED's two
-        # half-turns make a turn about the vertical: the same vertical, nothing to detect
+    if wrong == "world → sensor" and session.stem == "flight":
+        # at level rests the inverse tilts as little as the truth: nothing to detect
         pytest.skip("level rests: the same vertical as the truth's (not detectable)")
     ref = tmp_path / "wrong.csv"
     write_reference_csv(ref, t, WRONG[wrong](q))
-    code, _, proc = _fuse(session, ref)
+    code, doc, proc = _fuse(session, ref)
+    if wrong == "FRD body → NED" and session.stem == "flight":
+        # at level rests FRD → NED's two half-turns make a turn about the vertical; in the
+        # flight's climbs and turns its vertical's x has the wrong sign (session 6 T6-17)
+        assert code == 0, proc.stderr
+        said = [w for w in doc["warnings"] if "read as FRD body → NED" in w]
+        assert len(said) == 1 and "scores twice the pitch" in said[0], doc["warnings"]
+        return
     assert_one_line_error(proc, "wrong.csv: its vertical disagrees with the accelerometer",
                           f"read as {wrong}", "docs/conventions.md")
 
@@ -105,3 +111,76 @@ def test_a_reference_that_fits_no_convention_is_scored_with_a_warning(session, t
     assert 60 <= angle <= 80  # the 70° put in, seen at the rests
     assert "its vertical disagrees" in proc.stderr
     assert doc["inclination_rmse_deg"] > 40.0  # scored, as the user asked, with the warning
+
+
+SMALL = SHARED_DATA / "flight_logs" / "sample_appended_multiple.ulg"
+
+
+@pytest.mark.skipif(not SMALL.exists(), reason="shared flight logs not present")
+def test_px4s_own_frd_ned_attitude_as_a_reference_is_warned_its_conversion_is_not(tmp_path):
+    """Session 6 T6-17: PX4's vehicle_attitude q (FRD body → NED) written as a reference CSV
+    scored 6.24° instead of 0.049° without a word (the bench log's 3° pitch, doubled; 9.6 s,
+    all of it rest, within the rest check's 20°). The x-flip sees it; imucal's own
+    conversion (export --reference) passes the same check silently."""
+    from pyulog import ULog
+
+    sam, own = tmp_path / "sam.csv", tmp_path / "samref.csv"
+    run_here("export", str(SMALL), "-o", str(sam), "--reference", str(own))
+    u = ULog(str(SMALL))
+    t0 = u.get_dataset("sensor_combined").data["timestamp"][0]
+    va = u.get_dataset("vehicle_attitude").data
+    t = (va["timestamp"].astype(float) - t0) / 1e6
+    k = t >= 0
+    q = np.c_[[va[f"q[{i}]"][k] for i in range(4)]].T
+    ned = tmp_path / "ned_ref.csv"
+    write_reference_csv(ned, t[k], q)
+    r = run_here("fuse", str(sam), "--reference", str(ned), "--method", "smoother", "--json")
+    doc = json.loads(r.stdout)
+    said = [w for w in doc["warnings"] if "read as FRD body → NED" in w]
+    assert len(said) == 1 and "\n" not in said[0], doc["warnings"]
+    off = float(said[0].split("its vertical is ")[1].split("°")[0])
+    assert off == pytest.approx(doc["inclination_rmse_deg"], abs=0.3)  # twice the pitch
+    assert "q_ENU←NED ⊗ q ⊗ q_FRD←sensor" in said[0] and said[0] in r.stderr
+    r = run_here("fuse", str(sam), "--reference", str(own), "--method", "smoother", "--json")
+    doc = json.loads(r.stdout)
+    assert not any("vertical" in w or "convention" in w for w in doc["warnings"])
+    assert doc["inclination_rmse_deg"] < 0.2
+
+
+@pytest.mark.parametrize("scenario", ["flight", "drone", "hand-held"])
+def test_the_checks_in_motion_pass_the_truth_and_see_the_mix_ups(scenario, tmp_path):
+    """Without rests (the rest mask emptied), on the low-passed directions: the simulator's
+    truth passes silently (three seeds), its FRD → NED form is warned as that, its sensor →
+    NED form refused naming it."""
+    from imucal.analysis import reference_check as rc
+    from imucal.errors import ImucalError
+
+    for seed in (1, 2, 3):
+        sim = (SimSettings(scenario=scenario, seed=seed) if scenario == "hand-held"
+               else SimSettings(scenario=scenario, seed=seed, duration_s=30.0))
+        simulate(sim).write(tmp_path / f"{seed}.mcap")
+        d = load_imu(tmp_path / f"{seed}.mcap")
+        assert d.truth_q is not None
+        no_rest = np.zeros(d.n, bool)
+        assert rc.check_reference(d.accel, d.truth_q, no_rest, d.rate_hz, "ref") is None
+        assert rc.check_reference(d.accel, d.truth_q, no_rest | True, d.rate_hz, "ref") is None
+        with pytest.raises(ImucalError, match="read as sensor → NED"):
+            rc.check_reference(d.accel, _ned(d.truth_q), no_rest, d.rate_hz, "ref")
+        if scenario != "drone":  # the drones hover level: 2× their pitch is under 5°
+            w = rc.check_reference(d.accel, _frd_ned(d.truth_q), no_rest, d.rate_hz, "ref")
+            assert w is not None and "read as FRD body → NED" in w
+
+
+def test_a_reference_that_cannot_be_checked_says_so(tmp_path):
+    """No rest and under 5 s with a reference attitude: one warning naming the convention to
+    keep (session 6 T6-17 (a)), not silence."""
+    from imucal.analysis import reference_check as rc
+
+    simulate(SimSettings(scenario="flight", seed=2, duration_s=20.0)).write(tmp_path / "f.mcap")
+    d = load_imu(tmp_path / "f.mcap")
+    assert d.truth_q is not None
+    short = slice(0, int(3.0 * d.rate_hz))
+    w = rc.check_reference(d.accel[short], d.truth_q[short], np.zeros(short.stop, bool),
+                           d.rate_hz, "ref.csv")
+    assert w is not None and "the reference's convention could not be checked (no rest in " \
+        "the recording" in w and "make sure it is sensor → ENU, scalar first" in w

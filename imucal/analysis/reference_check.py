@@ -10,6 +10,15 @@ scored without a word (session 5 T5: 136.6° instead of 2.29°). :func:`check_re
 refuses such a reference when one of those readings fits and the documented one does not, and
 warns when none fits (a reference of another recording, or another mounting). It never
 corrects the reference: the user fixes the file.
+
+Rests are not needed: over windows of :data:`WINDOW_S` the accelerometer's mean is gravity's
+reaction plus the mean linear acceleration, which averages out (a vehicle's velocity changes
+little over a second), so the same readings are compared on the windows' low-passed directions
+when the recording has no rest (:func:`check_reference_motion`). And one mix-up leaves the
+vertical within a few degrees at level attitudes, below :data:`DISAGREE_DEG`: a flight
+controller's FRD body → NED (its two half-turns make a turn about the vertical) flips the sign
+of the vertical's x component only, so the reference scores twice the pitch. It is told by
+which sign of x the accelerometer follows (:func:`pitch_flip`), at rest and in motion.
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imucal import mpu6050
 from imucal.algo import quaternion as quat
 from imucal.errors import ImucalError
 
@@ -36,6 +46,37 @@ smoother attitude shown for test.BIN is 5.2° off (session 6 T6-9)."""
 
 MIN_REST_SAMPLES = 20
 """Fewer rest samples with a known reference attitude than this: no check."""
+
+WINDOW_S = 1.0
+"""The low-pass of the checks during motion: the accelerometer and the reference's vertical
+are averaged over windows this long (non-overlapping, from the first sample)."""
+
+STEADY_G = 0.1
+STEADY_TURN_DEG = 25.0
+"""A window counts when its mean acceleration's magnitude is within this fraction of 1 g
+and the reference's vertical turns by under about this (the mean of its unit vectors is
+over cos of it) within the window: there the linear acceleration averaged out and the
+sensor frame held still enough for the mean to be one direction (a hand's fast
+translation, BROAD's trials 15 and 21, leaves tens of degrees in 1 s otherwise)."""
+
+MIN_WINDOWS = 5
+"""Fewer windows than this with the reference known on 90 % of their samples: no check during
+motion (the recording, or the reference's coverage, is under 5 s)."""
+
+FLIP_MIN_DEG = 5.0
+"""The x-flip (FRD → NED) is only said when the documented reading's vertical is further than
+this from the accelerometer's along x (RMS over the windows): an uncalibrated MPU-6050's
+accelerometer offset (±50 mg on x, ≈ 2.9°, its datasheet) plus a degree or two of mounting
+cannot reach it, whereas FRD → NED shows twice the pitch (5° at a pitch of 2.5°)."""
+
+FLIP_RATIO = 3.0
+"""… and when the FRD reading's RMS is under 1/FLIP_RATIO of the documented one's. A correct
+reference would need the accelerometer's low-passed x to follow minus twice the reference's
+pitch — a tilt of the measured specific force against the pitch, at twice its size, sustained
+over the recording — which neither a thrust along the body's z (a multicopter accelerating:
+its accelerometer keeps to its z axis, so both readings miss by the pitch, ratio ≈ 1) nor
+drag nor a hand's motion makes; an offset would have to be over :data:`FLIP_MIN_DEG` and the
+attitude held at minus half of it throughout."""
 
 _UP = np.array([0.0, 0.0, 1.0])
 _FRD = np.array([1.0, -1.0, -1.0])  # sensor frame ↔ FRD body frame: (x, −y, −z)
@@ -109,6 +150,109 @@ def vertical_disagreement(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndarray
     return documented, others
 
 
+def _refuse_or_warn(documented: float, others: list[tuple[float, Reading]], said: str,
+                    limit_deg: float = DISAGREE_DEG, doubt: str | None = None) -> str | None:
+    """The rest check's decision (:func:`check_reference_vertical`) on the median angles."""
+    if documented <= limit_deg:
+        return None
+    best, reading = others[0]
+    if documented > DISAGREE_DEG and best <= DISAGREE_DEG and best <= documented / 2:
+        raise ImucalError(f"{said}, but agrees within {best:.1f}° read as {reading.name}: "
+                          f"{reading.fix} (docs/conventions.md §2, §3.2)")
+    if doubt is not None:
+        return f"{said}: {doubt}"
+    return (f"{said}; no common mix-up (scalar last, inverse, NED, FRD) fits either: is it "
+            "this recording's, with the sensor mounted as recorded? Its inclination RMSE "
+            "measures that disagreement (the convention: docs/conventions.md §2, §3.2)")
+
+
+def window_directions(accel: np.ndarray, q_ref: np.ndarray, rate_hz: float,
+                      readings: tuple[Reading, ...] = ()
+                      ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """(accelerometer, the documented reading's up, each of ``readings``' up), unit vectors
+    (W×3 each), averaged over each :data:`WINDOW_S` window whose reference is known on 90 % of
+    its samples (over the known ones): the low-passed directions the checks during motion
+    compare."""
+    n = max(1, int(round(WINDOW_S * rate_hz)))
+    m = len(accel) // n
+    q = q_ref[:m * n]
+    known = np.all(np.isfinite(q), axis=1)
+    qk = quat.normalize(q[known])
+
+    def windowed(v: np.ndarray) -> np.ndarray:
+        full = np.zeros((m * n, 3))
+        full[known] = v
+        return full.reshape(m, n, 3).sum(axis=1)
+
+    count = known.reshape(m, n).sum(axis=1)
+    a = windowed(accel[:m * n][known])
+    ups = [windowed(quat.rotate_inverse(qk, _UP))] + [windowed(r.up(qk)) for r in readings]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = np.linalg.norm(a, axis=1) / count
+        steady = np.linalg.norm(ups[0], axis=1) / count
+    keep = (count >= 0.9 * n) & (np.abs(g - mpu6050.G0) <= STEADY_G * mpu6050.G0) \
+        & (steady >= np.cos(np.radians(STEADY_TURN_DEG)))
+    for u in ups:
+        keep &= np.linalg.norm(u, axis=1) > 0
+    unit = [v[keep] / np.linalg.norm(v[keep], axis=1, keepdims=True) for v in (a, *ups)]
+    return unit[0], unit[1], unit[2:]
+
+
+def pitch_flip(a_unit: np.ndarray, up: np.ndarray) -> tuple[float, float]:
+    """(RMS, degrees, of the accelerometer's direction minus the documented reading's vertical
+    along x; the same for the FRD body → NED reading, whose vertical's x has the other sign),
+    over matched unit vectors (N×3): the x-flip statistic (:data:`FLIP_MIN_DEG`,
+    :data:`FLIP_RATIO`)."""
+    doc = np.sqrt(np.mean((a_unit[:, 0] - up[:, 0]) ** 2))
+    frd = np.sqrt(np.mean((a_unit[:, 0] + up[:, 0]) ** 2))
+    return float(np.degrees(doc)), float(np.degrees(frd))
+
+
+def check_pitch_flip(a_unit: np.ndarray, up: np.ndarray, span: str, name: str) -> str | None:
+    """The warning (or None) when the accelerometer follows the FRD body → NED reading's
+    vertical along x and not the documented one's (:func:`pitch_flip`). A warning, not a
+    refusal: a few degrees are at stake, which a mounting offset could also make."""
+    doc, frd = pitch_flip(a_unit, up)
+    if doc <= FLIP_MIN_DEG or frd * FLIP_RATIO >= doc:
+        return None
+    return (f"{name}: its vertical is {doc:.1f}° off the accelerometer's along the sensor's x "
+            f"axis (RMS over {span}) but {frd:.1f}° read as FRD body → NED (a flight "
+            "controller's attitude, as PX4's vehicle_attitude q), which flips the sign of x "
+            f"and scores twice the pitch: {_FRD_FIX} (docs/conventions.md §2, §3.2); if it is "
+            "sensor → ENU, the sensor is pitched against the reference's body by that much")
+
+
+def check_reference_motion(accel: np.ndarray, q_ref: np.ndarray, rate_hz: float, name: str,
+                           rest_checked: bool) -> str | None:
+    """The checks on the low-passed directions (:func:`window_directions`) over the whole
+    recording: without rests (``rest_checked`` False) the rest check's rule on their median
+    angles (refused when a common convention fits, else warned), then the x-flip
+    (:func:`check_pitch_flip`). The returned warning when one fires, or, when there are too
+    few windows and no rest, that the convention could not be checked; None otherwise."""
+    a_unit, up, ups = window_directions(accel, q_ref, rate_hz,
+                                        () if rest_checked else READINGS)
+    if len(a_unit) < MIN_WINDOWS:
+        if rest_checked:
+            return None
+        return (f"{name}: the reference's convention could not be checked (no rest in the "
+                f"recording, and under {MIN_WINDOWS * WINDOW_S:g} s with a reference "
+                "attitude): make sure it is sensor → ENU, scalar first (docs/conventions.md "
+                "§2, §3.2)")
+    span = f"{len(a_unit) * WINDOW_S:g} s in {WINDOW_S:g} s windows"
+    if not rest_checked:
+        documented = _median_angle_deg(up, a_unit)
+        others = sorted(((_median_angle_deg(u, a_unit), r) for u, r in zip(ups, READINGS,
+                                                                             strict=True)),
+                        key=lambda x: x[0])
+        w = _refuse_or_warn(documented, others,
+                            f"{name}: its vertical disagrees with the accelerometer's "
+                            f"low-passed direction by {documented:.0f}° (median over {span}; "
+                            "no rest in the recording)")
+        if w:
+            return w
+    return check_pitch_flip(a_unit, up, span, name)
+
+
 def check_reference_vertical(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndarray,
                              rest_s: float, name: str, limit_deg: float = DISAGREE_DEG,
                              doubt: str | None = None) -> str | None:
@@ -123,16 +267,21 @@ def check_reference_vertical(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndar
     if found is None:
         return None
     documented, others = found
-    if documented <= limit_deg:
-        return None
-    best, reading = others[0]
-    said = (f"{name}: its vertical disagrees with the accelerometer's gravity by "
-            f"{documented:.0f}° at rest (median over {rest_s:.1f} s of rest)")
-    if documented > DISAGREE_DEG and best <= DISAGREE_DEG and best <= documented / 2:
-        raise ImucalError(f"{said}, but agrees within {best:.1f}° read as {reading.name}: "
-                          f"{reading.fix} (docs/conventions.md §2, §3.2)")
-    if doubt is not None:
-        return f"{said}: {doubt}"
-    return (f"{said}; no common mix-up (scalar last, inverse, NED, FRD) fits either: is it "
-            "this recording's, with the sensor mounted as recorded? Its inclination RMSE "
-            "measures that disagreement (the convention: docs/conventions.md §2, §3.2)")
+    return _refuse_or_warn(documented, others,
+                           f"{name}: its vertical disagrees with the accelerometer's gravity "
+                           f"by {documented:.0f}° at rest (median over {rest_s:.1f} s of rest)",
+                           limit_deg, doubt)
+
+
+def check_reference(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndarray, rate_hz: float,
+                    name: str) -> str | None:
+    """Every check of a reference (N×4 on the data's samples, NaN where unknown) against the
+    recording: at the rests (:func:`check_reference_vertical`), then on the low-passed
+    directions over the whole recording (:func:`check_reference_motion`: the rest check's
+    rule when there is no rest, and the x-flip). Raises ImucalError when a common other
+    convention fits clearly; the warning (or None) otherwise, at most one."""
+    w = check_reference_vertical(accel, q_ref, rest, float(rest.sum()) / rate_hz, name)
+    if w:
+        return w
+    rest_checked = vertical_disagreement(accel, q_ref, rest) is not None
+    return check_reference_motion(accel, q_ref, rate_hz, name, rest_checked)

@@ -257,16 +257,21 @@ def load_reference(data: ImuData, reference: Path | None):
 
 
 def _vertical(data: ImuData, q: np.ndarray, name: str, **attitude: Any) -> None:
-    """A reference CSV whose vertical contradicts the accelerometer's at the rests: refused
-    when another common convention fits (scalar last, NED, FRD …), else warned (stderr and
-    the --json "warnings"); imucal/analysis/reference_check.py. ``attitude``: the limit and
-    question of an attitude CSV (:func:`check_attitude_vertical`)."""
+    """A reference CSV whose vertical contradicts the accelerometer's — at the rests, or
+    low-passed over the whole recording: refused when another common convention fits
+    (scalar last, NED, FRD …), else warned (stderr and the --json "warnings"), as is an
+    FRD → NED x-flip and a reference that could not be checked at all;
+    imucal/analysis/reference_check.py. ``attitude``: the limit and question of an attitude
+    CSV (:func:`check_attitude_vertical`), checked at the rests only."""
     from imucal.analysis.fuse import quasi_static
-    from imucal.analysis.reference_check import check_reference_vertical
+    from imucal.analysis.reference_check import check_reference, check_reference_vertical
 
     rest = quasi_static(data)
-    w = check_reference_vertical(data.accel, q, rest, float(rest.sum()) / data.rate_hz, name,
-                                 **attitude)
+    if attitude:
+        w = check_reference_vertical(data.accel, q, rest, float(rest.sum()) / data.rate_hz,
+                                     name, **attitude)
+    else:
+        w = check_reference(data.accel, q, rest, data.rate_hz, name)
     if w:
         warn(w)
         data.load_warnings.append(w)
