@@ -32,7 +32,10 @@ def test_rectified_offset_as_clipping_predicts(drones):
     the same motion, errors and noise, nothing near its range) by the mean shift of the sensed
     waveform clipped at ±2 g, and on the 1 g axis only."""
     a2, a16 = (load_imu(drones[r]).accel for r in (2, 16))
-    sensed = np.concatenate([b.accel for _, b in simulate(_drone(2)).sensed()])
+    seen: list = []
+    for _ in simulate(_drone(2)).blocks(adc_input=seen.append):
+        pass
+    sensed = np.concatenate([b.accel for b in seen])  # what the session's ADC saturated
     lim = 32768 * mpu6050.accel_scale(2)
     predicted = np.clip(sensed, -lim, lim).mean(axis=0) - sensed.mean(axis=0)
     measured = a2.mean(axis=0) - a16.mean(axis=0)
@@ -119,3 +122,12 @@ def test_calibrate_flags_a_knock_near_the_range(multi_session):
     msg = [w for w in knocked.warnings if NEEDLE in w]
     assert len(msg) == 1 and "3 samples on ax within 10%" in msg[0] and "--accel-range" in msg[0]
     assert np.allclose(knocked.accel_bias, clean.accel_bias, atol=1e-3)
+
+
+def test_simulate_says_what_its_adc_clipped(tmp_path):
+    args = ["drone", "--seed", "1", "--duration", "30", "--vibration-g", "4", "--motor-hz",
+            "150", "--dlpf", "3"]
+    out = {r: run_here("simulate", *args, "--accel-range", str(r), "-o",
+                       tmp_path / f"d{r}.mcap").stdout for r in (2, 16)}
+    assert "the ADC clipped internal samples at the full-scale range (±2 g" in out[2]
+    assert "az 13 %" in out[2] and "ADC clipped" not in out[16]

@@ -208,11 +208,14 @@ def test_vibration_clips_before_the_dlpf():
     with the clipped waveform's rectified mean: the output's mean shifts from the unclipped
     simulation's (±16 g, the same seed: the same motion, errors and noise) by the mean shift
     that clipping the sensed waveform at ±2 g gives."""
-    sim2, a2 = arrays(_drone_vibrating(2))
+    sim2, seen = simulate(_drone_vibrating(2)), []
+    a2 = {"raw": np.concatenate([b.raw for b in sim2.blocks(adc_input=seen.append)])}
     sim16, a16 = arrays(_drone_vibrating(16))
     acc2 = a2["raw"][:, :3] * sim2.config.accel_scale
     acc16 = a16["raw"][:, :3] * sim16.config.accel_scale
-    sensed = np.concatenate([b.accel for _, b in simulate(_drone_vibrating(2)).sensed()])
+    sensed = np.concatenate([b.accel for b in seen])  # what the ADC saturated
+    alone = np.concatenate([b.accel for _, b in simulate(_drone_vibrating(2)).sensed()])
+    assert np.array_equal(alone[:8192], sensed[:8192])  # the first block: the same draws
     scale = sim2.config.accel_scale
     clipped = np.clip(sensed, -32768 * scale, 32767 * scale)
     assert (clipped != sensed).mean(axis=0)[2] > 0.05  # z (thrust axis) clips, often
@@ -222,6 +225,10 @@ def test_vibration_clips_before_the_dlpf():
     assert abs(measured[2] - predicted[2]) < 0.02 * abs(predicted[2])
     assert np.all(np.abs(measured[:2] - predicted[:2]) < 2e-3)  # x, y: within ±2 g
     assert not (np.abs(a2["raw"][:, :3].astype(int)) >= 32767).any()  # hidden from the counts
+    # the simulator counts what its ADC clipped (simulate's note)
+    assert sim2.adc_clipped.tolist() == [0, 0, int((clipped != sensed)[:, 2].sum()), 0, 0, 0]
+    assert "az 13 %" in sim2.adc_clipping_note() and not sim16.adc_clipped.any()
+    assert sim16.adc_clipping_note() is None
     # a sensed value inside the range is left as it was (the same samples as without the clip)
     assert np.abs(sensed[:, :2]).max() < 2 * mpu6050.G0
 
@@ -261,12 +268,12 @@ def test_gyro_clips_before_the_dlpf():
     """The gyro's ADC saturates at its range before the DLPF too: at ±250 deg/s the output's
     mean differs from the ±2000 deg/s one's by the clipped sensed rate's mean shift (x 1.95,
     y −0.66 deg/s here, 7.5 % and 2.5 % of the samples clipped; z stays inside and unchanged)."""
-    outs = {}
+    outs, seen = {}, []
     for r in (250, 2000):
         sim = _spun_up(r)
-        raw = np.concatenate([b.raw for b in sim.blocks()])
+        raw = np.concatenate([b.raw for b in sim.blocks(seen.append if r == 250 else None)])
         outs[r] = raw[:, 4:7] * sim.config.gyro_scale
-    sensed = np.concatenate([b.gyro for _, b in _spun_up(250).sensed()])
+    sensed = np.concatenate([b.gyro for b in seen])
     lim = 32768 * mpu6050.gyro_scale(250)
     clipped = np.clip(sensed, -lim, lim)
     predicted = clipped.mean(axis=0) - sensed.mean(axis=0)

@@ -129,6 +129,9 @@ def simulate_cmd(
         f"±{cfg.gyro_range_dps} deg/s, DLPF {cfg.dlpf_cfg}), "
         f"{len(sim.pose_annotations())} pose annotation(s), ground truth included"
     )
+    clipped = sim.adc_clipping_note()
+    if clipped is not None:  # what --accel-range/--gyro-range made of the motion (T6-7)
+        status_console(output).print(f"note: {escape(clipped)}")
 
 
 PROGRESS_SAMPLES = 200_000

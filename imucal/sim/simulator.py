@@ -17,7 +17,7 @@ live stream for ``imucal capture --source sim``) is made in bounded memory.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, fields, replace
 from datetime import datetime
 from pathlib import Path
@@ -333,6 +333,9 @@ class Simulation:
         self.true_rate = self.internal_rate / self.step
         self.n_out = int(math.floor(self.trajectory.duration * self.true_rate))
         self.keep = self._gap_mask()
+        self.adc_clipped = np.zeros(6, np.int64)
+        """Internal samples the ADC saturated at the full-scale range before the DLPF, per axis
+        (ax … gz), counted as :meth:`blocks` generates them."""
         self.temp_poly = self._temperature_dependence() if s.scenario == "warm-up" else None
         if s.scenario == "warm-up" and s.warmup.run:
             self.rng = np.random.default_rng([s.seed, s.warmup.run])
@@ -524,6 +527,19 @@ class Simulation:
             keep[start : start + int(self.rng.integers(1, 51))] = False
         return keep  # gaps that overlap (a short recording, many gaps) merge into longer ones
 
+    def adc_clipping_note(self) -> str | None:
+        """After :meth:`blocks`: what the ADC clipped before the DLPF (None: nothing)."""
+        if not self.adc_clipped.any():
+            return None
+        total = self.n_out * self.step
+        cfg = self.config
+        parts = [f"{name} {100.0 * c / total:.2g} %" for name, c in
+                 zip(("ax", "ay", "az", "gx", "gy", "gz"), self.adc_clipped, strict=True) if c]
+        return (f"the ADC clipped internal samples at the full-scale range (±{cfg.accel_range_g} g"
+                f", ±{cfg.gyro_range_dps} deg/s) before the DLPF: {', '.join(parts)}; the filtered "
+                "output keeps the clipped waveform's shifted mean, mostly inside the range "
+                "(docs/conventions.md, Saturation)")
+
     def gaps_placed(self) -> int:
         """The dropouts in the stream: ``settings.gaps`` less those that merged with another
         (overlapping or touching ones are one gap)."""
@@ -620,8 +636,10 @@ class Simulation:
         """The values at the ADC's input, block by block at the internal rate: motion, rotor
         vibration, the unit's errors and noise, before the ADC saturates them at the full-scale
         range (``(k, block)``: the internal sample indices and what they sense). :meth:`blocks`
-        is this, saturated, filtered, decimated and quantised; it draws from the same stream
-        in between, so iterate one or the other of a Simulation, not both."""
+        is this, saturated, filtered, decimated and quantised; it draws the temperature's and
+        the time stamps' noise from the same stream in between, so this on its own has the same
+        motion, errors and first block, then other noise: the exact values :meth:`blocks`
+        saturates are its ``adc_input``'s."""
         s, e, rng = self.settings, self.errors, self.rng
         n_int = self.n_out * self.step
         dt_int = 1.0 / self.internal_rate
@@ -657,8 +675,10 @@ class Simulation:
             gyr += rng.standard_normal(gyr.shape) * sig_g
             yield k, SensedBlock(t, m.q, m.omega, temp, acc, gyr)
 
-    def blocks(self) -> Iterator[SimBlock]:
-        """Generate the session block by block (each a few seconds of output)."""
+    def blocks(self, adc_input: Callable[[SensedBlock], None] | None = None,
+               ) -> Iterator[SimBlock]:
+        """Generate the session block by block (each a few seconds of output); ``adc_input``
+        is given each block of :meth:`sensed` (a copy) before the ADC saturates it."""
         s, rng = self.settings, self.rng
         scale_a = self.config.accel_scale
         scale_g = self.config.gyro_scale
@@ -666,10 +686,14 @@ class Simulation:
         zi_a = zi_g = None
         for k, b in self.sensed():
             t, temp, acc, gyr = b.t, b.temp, b.accel, b.gyro
+            if adc_input is not None:
+                adc_input(replace(b, accel=acc.copy(), gyro=gyr.copy()))
             # the ADC's full-scale range, at the internal rate, before the digital DLPF (a value
             # inside it is left as it is: a simulation that never reaches it is unchanged)
-            np.clip(acc, -32768 * scale_a, 32767 * scale_a, out=acc)
-            np.clip(gyr, -32768 * scale_g, 32767 * scale_g, out=gyr)
+            for col, x, scale in ((0, acc, scale_a), (3, gyr, scale_g)):
+                lo, hi = -32768 * scale, 32767 * scale
+                self.adc_clipped[col:col + 3] += np.count_nonzero((x < lo) | (x > hi), axis=0)
+                np.clip(x, lo, hi, out=x)
             if zi_a is None:
                 zi_a = signal.sosfilt_zi(self.sos_a)[:, :, None] * acc[0]
                 zi_g = signal.sosfilt_zi(self.sos_g)[:, :, None] * gyr[0]
