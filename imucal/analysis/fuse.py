@@ -64,6 +64,7 @@ from imucal.analysis.fuse_settings import (
     check_time_constant,
     gain_for_time_constant,
 )
+from imucal.analysis.gyro_range_check import gyro_range_warning
 from imucal.errors import ImucalError
 from imucal.io.imu_data import ImuData
 
@@ -355,12 +356,16 @@ def fuse(data: ImuData, s: FuseSettings = DEFAULT_FUSE,
 def input_warnings(data: ImuData, s: FuseSettings) -> list[str]:
     """What the recording itself makes of a method's attitude, whatever its parameter: gaps
     the filters step over, an attitude beyond the method's angle form (:func:`euler_form_warning`),
-    a signal that may have clipped before the DLPF (imucal/analysis/saturation.py), samples
-    slower than an MPU-6050 runs. Said by fuse and, for the method it sweeps, by sweep."""
+    a signal that may have clipped before the DLPF (imucal/analysis/saturation.py), a gyro
+    whose scale is not the accelerometer's tilt's (imucal/analysis/gyro_range_check.py: a
+    wrong --gyro-range), samples slower than an MPU-6050 runs. Said by fuse and, for the
+    method it sweeps, by sweep."""
     from imucal.analysis.saturation import hidden_clipping_warning
 
     out = [w for w in (gap_warning(data, s.method), euler_form_warning(data, s),
-                       hidden_clipping_warning(data)) if w is not None]
+                       hidden_clipping_warning(data),
+                       None if s.method == "accel" else gyro_range_warning(data))
+           if w is not None]
     if data.rate_hz < mpu6050.MIN_RATE_HZ:
         out.append(
             f"the samples come at {data.rate_hz:.3g} Hz, below the slowest an MPU-6050 runs "

@@ -533,7 +533,9 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
                    name=path.name, gaps=gaps,
                    notes=[n for n in (FRD_CSV_NOTE if frd else None, temp_note) if n],
                    frame_note=_frd_frame_note() if frd else None,
-                   t0_s=float(t[0]) if len(t) else 0.0, load_warnings=warned)
+                   t0_s=float(t[0]) if len(t) else 0.0, load_warnings=warned,
+                   gyro_read_range_dps=units.gyro_range if units.gyro_unit == "counts"
+                   else None)
 
 
 SPARSE_TEMP_SPREAD = 2.0

@@ -79,6 +79,9 @@ class ImuData:
     t0_s: float = 0.0
     """The input's own clock at its first sample, s: a CSV's first t (``t`` is re-zeroed), so a
     reference CSV on the same clock is read on it (docs/conventions.md §3.2); 0 otherwise."""
+    gyro_read_range_dps: int | None = None
+    """The full-scale range (±deg/s, ``--gyro-range``) a CSV's gyro in counts was read with;
+    None for any other input (what a wrong one looks like: analysis/gyro_range_check.py)."""
 
     @property
     def shown(self) -> str:
