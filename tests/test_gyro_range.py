@@ -163,3 +163,13 @@ def test_imu_tk_and_ferraris_no_false_alarm():
 def test_range_ratio():
     assert range_ratio(3.68) == 4.0 and range_ratio(0.132) == 0.125 and range_ratio(1.0) is None
     assert range_ratio(3.0) is None
+
+
+def test_the_scan_integration_is_strapdowns(flight):
+    from imucal.algo.attitude.gyro_integration import strapdown
+    from imucal.algo.attitude.gyro_scale import integrated_blocks
+
+    want = strapdown(flight.gyro, flight.t, np.array([1.0, 0.0, 0.0, 0.0]))
+    for block in (1000, 1 << 14):
+        got = np.concatenate([q for _, _, q in integrated_blocks(flight.gyro, flight.t, block)])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)

@@ -17,12 +17,13 @@ so its misfit falls towards ``s = 0`` and nothing is said."""
 from __future__ import annotations
 
 import math
+import sys
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
-from imucal.algo.attitude import kernels
-from imucal.algo.attitude.gyro_integration import strapdown_blocks
+from imucal.algo import quaternion as quat
 
 GRID = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0, 4.0, 8.0, 16.0)
 """The scales the misfit is evaluated at before the refinement (the range ratios and one
@@ -68,6 +69,51 @@ class GyroScaleFit:
     """The fit's minimum is clear (:class:`GyroScaleSettings`'s ratios) and not at 1."""
 
 
+SCAN_ROWS = 20_000
+"""Pieces up to this many samples are integrated by :func:`integrated_blocks` unless numba is
+loaded (the compiled strapdown then)."""
+SCAN_BLOCK = 1 << 14
+"""Rows per block of :func:`integrated_blocks`' scan (its temporaries: a few N×4 of a block)."""
+
+
+def integrated_blocks(rate: np.ndarray, t: np.ndarray, block: int = SCAN_BLOCK
+                      ) -> Iterator[tuple[int, int, np.ndarray]]:
+    """The gyro's rate ``rate`` (N×3, rad/s) integrated from the identity, as
+    :func:`~imucal.algo.attitude.gyro_integration.strapdown` does (q_k = q_{k−1} ⊗
+    Exp(ω_k·dt_k)) but by numpy alone: each block's steps are multiplied by a prefix scan (the
+    quaternion product is associative: log₂ of a block's length vectorised products instead of
+    a loop per sample, which without numba took ≈ 0.5 s for a short log's 6000 samples), then
+    by the attitude the block before ended at. Yields (s, e, the attitude's rows s … e−1);
+    equal to strapdown's to rounding (tests/test_gyro_range.py)."""
+    n = len(t)
+    carry = np.array([1.0, 0.0, 0.0, 0.0])
+    for s in range(0, n, block):
+        e = min(n, s + block)
+        dt = np.diff(t[max(s - 1, 0):e])
+        if s == 0:
+            dt = np.concatenate([[0.0], dt])
+        q = quat.from_rotvec(rate[s:e] * dt[:, None])
+        d = 1
+        while d < len(q):
+            q[d:] = quat.multiply(q[:-d], q[d:])
+            d *= 2
+        q = quat.normalize(quat.multiply(carry, q))
+        carry = q[-1]
+        yield s, e, q
+
+
+def _integrate(rate: np.ndarray, t: np.ndarray) -> Iterable[tuple[int, int, np.ndarray]]:
+    """:func:`integrated_blocks`, or the compiled strapdown's blocks when numba is loaded
+    already (another kernel ran) or the piece is longer than :data:`SCAN_ROWS`: the scan's
+    log₂ passes cost more than the compiled loop, but less than loading numba (≈ 0.5–1 s,
+    imucal/_numba.py) for a short log."""
+    if "numba" in sys.modules or len(t) > SCAN_ROWS:
+        from imucal.algo.attitude.gyro_integration import strapdown_blocks
+
+        return strapdown_blocks(rate, t, np.array([1.0, 0.0, 0.0, 0.0]))
+    return integrated_blocks(rate, t)
+
+
 def _window_means(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, bias: np.ndarray,
                   scale: float, pieces: list[slice], w: int) -> list[np.ndarray]:
     """Per piece, the unit directions of the accelerometer's means in frame I over windows of
@@ -78,25 +124,17 @@ def _window_means(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, bias: np.n
         m = n // w
         if m < 2:
             continue
-        sums = np.zeros((m, 3))
+        g, a, tp = gyro[p][:m * w], accel[p][:m * w], t[p][:m * w]
         if scale == 0.0:
-            rotated_rows = ((s, e, accel[p][s:e]) for s, e in ((0, m * w),))
+            rotated: Iterable[tuple[int, int, np.ndarray]] = [(0, m * w, a)]
         else:
-            g = gyro[p]
-
-            def shift(a: int, z: int, g: np.ndarray = g) -> np.ndarray:
-                # strapdown_blocks integrates g − shift = scale·(g − bias), a block at a time
-                return (1.0 - scale) * g[a:z] + scale * bias
-            q0 = np.array([1.0, 0.0, 0.0, 0.0])
-            rotated_rows = ((s, e, kernels.rotate(qb, accel[p][s:e])) for s, e, qb
-                            in strapdown_blocks(g, t[p], q0, shift))
-        for s, e, ai in rotated_rows:
-            e = min(e, m * w)
-            if e <= s:
-                continue
+            rotated = ((s, e, quat.rotate(q, a[s:e])) for s, e, q
+                       in _integrate(scale * (g - bias), tp))
+        sums = np.zeros((m, 3))
+        for s, e, ai in rotated:
             idx = np.arange(s, e) // w
             for c in range(3):
-                sums[:, c] += np.bincount(idx, weights=ai[:e - s, c], minlength=m)[:m]
+                sums[:, c] += np.bincount(idx, weights=ai[:, c], minlength=m)[:m]
         norm = np.linalg.norm(sums, axis=1, keepdims=True)
         out.append(sums / np.where(norm > 0, norm, 1.0))
     return out
