@@ -6,8 +6,7 @@ estimated before it, its σ grown by the bias's random walk over the gap's durat
 (:func:`carried_sigma`). The attitude does: roll and pitch are re-aligned from the
 accelerometer after the gap, and the heading (which 6 axes cannot measure) is held — the
 stretch after the gap starts at the last heading before it (:func:`hold_heading`), off by the
-turn about the vertical made during the gap, which nothing measured (docs/conventions.md
-§3.4)."""
+turn about the vertical made during the gap, which nothing measured (README, fuse)."""
 
 from __future__ import annotations
 
