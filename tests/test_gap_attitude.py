@@ -272,3 +272,23 @@ def test_the_shipped_px4_log_smooths_against_its_own_attitude():
                          capture_output=True, text=True, check=True).stdout
     got = json.loads(out)
     assert got["inclination_rmse_deg"] < 0.1, got["inclination_rmse_deg"]
+
+
+def test_a_drone_keeps_its_filter_across_dropouts(tmp_path):
+    """A multirotor's accelerometer reads its thrust along the body's z in flight: re-aligned
+    from it after each dropout the quaternion filter started 27° off and stayed so (seed 1,
+    --gaps 4: 4.4° → 15.1°). Its accelerometer does not show the tilt, so its filter carries
+    its state over the gaps, as before: within 15 % of the drone without them."""
+    import imucal
+
+    rmses = []
+    for gaps in (0, 4):
+        path = tmp_path / f"d{gaps}.mcap"
+        simulate(SimSettings(scenario="drone", seed=1, duration_s=60.0, gaps=gaps)).write(path)
+        data = imucal.load(path)
+        assert data.truth_q is not None
+        r = fuse(data, fuse_settings("quaternion"))
+        rmses.append(rmse(r, data.truth_q))
+        if gaps:
+            assert not any("pieces between the gaps" in n for n in r.notes)
+    assert rmses[1] < 1.15 * rmses[0], rmses

@@ -29,6 +29,7 @@ from imucal.algo.attitude.gaps import (
     yaw_rad,
 )
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
+from imucal.algo.attitude.gyro_scale import accelerometer_shows_rotation
 from imucal.algo.attitude.offline_bias import (
     first_rest,
     initial_bias,
@@ -417,7 +418,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             notes.append(f"started in motion: the attitude starts from the accelerometer "
                          f"averaged over the first {s.tau_s:g} s in the gyro's frame")
         q0 = initial_attitude(a, fs) if acc0 is None else tilt_quaternion(acc0)
-        pieces = gap_pieces(t, step_cap(fs))
+        pieces = _realigned_pieces(data, b_first)
         if len(pieces) > 1:
             r = _quaternion_pieces(g_in, a, t, fs, s.tau_s, q0, qs, b0, b0_sigma, data.temp,
                                    acc0, pieces)
@@ -447,7 +448,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                                data, b_rest, b_first is not None or rested, rest_sigma)
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings, s.method)
-        pieces = gap_pieces(t, step_cap(fs))
+        pieces = _realigned_pieces(data, _first_rest_bias(data))
         if len(pieces) > 1:
             q, bq, rest, sig, inner = _vqf_pieces(g, a, t, s.offline, b, pieces, bias_rows)
             notes.append(_pieces_note(len(pieces), fs))
@@ -492,6 +493,30 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
                                       _calibration_check(data, b_first), bias_rows=bias_rows),
                            data, b_rest, b_first is not None, rest_sigma)
+
+
+def _first_rest_bias(data: ImuData) -> np.ndarray | None:
+    """The mean gyro of the recording's first rest holding one rate (anywhere), or None."""
+    found = first_rest(data.gyro, data.accel, data.t, data.rate_hz, search_s=math.inf,
+                       strict=True)
+    return None if found is None else data.gyro[found[0]:found[1]].mean(axis=0)
+
+
+def _realigned_pieces(data: ImuData, bias: np.ndarray | None) -> list[slice]:
+    """The pieces the quaternion filter and VQF run in (:func:`gap_pieces`), each after a gap
+    re-aligned from the accelerometer — when the accelerometer shows the tilt
+    (:func:`accelerometer_shows_rotation`, the gyro less ``bias``, the first rest's rate);
+    else the whole recording, the filter's state carried over the gaps as before: a
+    multirotor's accelerometer reads its thrust along the body's z in flight, and a filter
+    re-aligned from it started 27° off and stayed so (simulated drone seed 1, --gaps 4:
+    quaternion 4.4° → 15.1°)."""
+    pieces = gap_pieces(data.t, step_cap(data.rate_hz))
+    if len(pieces) == 1 or bias is None:
+        return [slice(0, data.n)]
+    with plain_below(PLAIN_ROWS):
+        shows = accelerometer_shows_rotation(data.gyro, data.accel, data.t, data.rate_hz, bias,
+                                             pieces)
+    return pieces if shows else [slice(0, data.n)]
 
 
 def _pieces_note(count: int, fs: float) -> str:
