@@ -510,7 +510,8 @@ def _realigned_pieces(data: ImuData, bias: np.ndarray | None) -> list[slice]:
     multirotor's accelerometer reads its thrust along the body's z in flight, and a filter
     re-aligned from it started 27° off and stayed so (simulated drone seed 1, --gaps 4:
     quaternion 4.4° → 15.1°)."""
-    pieces = gap_pieces(data.t, step_cap(data.rate_hz))
+    pieces = merge_short_pieces(gap_pieces(data.t, step_cap(data.rate_hz)),
+                                SMOOTH_PIECE_MIN_ROWS)  # (a few samples: stepped over)
     if len(pieces) == 1 or bias is None:
         return [slice(0, data.n)]
     with plain_below(PLAIN_ROWS):
