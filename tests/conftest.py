@@ -253,3 +253,17 @@ def old_sample_log(tmp_path_factory):
         return path
 
     return make
+
+
+def broad_trial(path: str) -> tuple:
+    """A BROAD trial (../shared/data/README.md) as ImuData, with its .mat dict (opt_quat,
+    movement …)."""
+    import scipy.io as sio
+
+    from imucal.io.imu_data import ImuData
+
+    m = sio.loadmat(path)
+    fs = float(m["sampling_rate"].item())
+    n = len(m["imu_acc"])
+    return ImuData(t=np.arange(n) / fs, accel=m["imu_acc"], gyro=m["imu_gyr"], temp=None,
+                   rate_hz=fs, source="broad", name=path), m

@@ -158,18 +158,12 @@ BROAD = sorted(glob.glob(str(SHARED_DATA / "broad" / "*.mat")))
 
 @pytest.mark.skipif(not BROAD, reason="../shared/data/broad not present")
 def test_broad_benchmark_targets():
-    import scipy.io as sio
-
-    from imucal.io.imu_data import ImuData
+    from conftest import broad_trial
 
     res = {k: [] for k in ("quaternion", "smoother", "vqf", "vqf-offline", "compensation")}
     compl = {k: [] for k in (0.9, 0.98, 0.995)}
     for f in BROAD:
-        m = sio.loadmat(f)
-        fs = float(m["sampling_rate"].item())
-        n = len(m["imu_acc"])
-        d = ImuData(t=np.arange(n) / fs, accel=m["imu_acc"], gyro=m["imu_gyr"], temp=None,
-                    rate_hz=fs, source="broad", name=f)
+        d, m = broad_trial(f)
         q_true = m["opt_quat"]
         mask = m["movement"].ravel().astype(bool)
         for k in res:

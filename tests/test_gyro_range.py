@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, run_here
+from conftest import SHARED_DATA, broad_trial, run_here
 
 from imucal.algo.attitude.gyro_scale import gyro_scale_fit, tilt_misfit_deg
 from imucal.analysis.fuse import fuse, inclination_rmse_deg
@@ -123,14 +123,8 @@ BROAD = sorted(glob.glob(str(SHARED_DATA / "broad" / "*.mat")))
 
 @pytest.mark.skipif(not BROAD, reason="../shared/data/broad not present")
 def test_broad_trials_no_false_alarm_and_scaled_ones_named():
-    import scipy.io as sio
-
     for f in BROAD:
-        m = sio.loadmat(f)
-        fs = float(m["sampling_rate"].item())
-        n = len(m["imu_acc"])
-        d = ImuData(t=np.arange(n) / fs, accel=m["imu_acc"], gyro=m["imu_gyr"], temp=None,
-                    rate_hz=fs, source="broad", name=f)
+        d, _ = broad_trial(f)
         assert gyro_range_warning(d) is None, f
         if "rotation" in f:  # the accelerometer shows the rotation: a scale error is named
             for k in (0.125, 4.0):
