@@ -292,3 +292,47 @@ def test_a_drone_keeps_its_filter_across_dropouts(tmp_path):
         if gaps:
             assert not any("pieces between the gaps" in n for n in r.notes)
     assert rmses[1] < 1.15 * rmses[0], rmses
+
+
+def test_fill_holes_interpolates_between_the_neighbours():
+    from imucal.algo.attitude.vqf_wrapper import fill_holes, hole_rows
+
+    t = np.array([0.0, 0.01, 0.02, 0.05, 0.06, 0.074, 0.08])  # a 3-period hole, jitter
+    x = np.arange(7, dtype=float)[:, None] * np.array([[1.0, 2.0, -1.0]])
+    holes = hole_rows(t, 0.01)
+    assert holes is not None
+    np.testing.assert_array_equal(holes[0], [3])
+    np.testing.assert_array_equal(holes[1], [3])
+    out, where = fill_holes(x, *holes)
+    np.testing.assert_array_equal(where, [0, 1, 2, 5, 6, 7, 8])
+    np.testing.assert_array_equal(out[where], x)
+    np.testing.assert_allclose(out[3:5, 0], [2 + 1 / 3, 2 + 2 / 3])
+    assert hole_rows(np.arange(10) * 0.01, 0.01) is None
+
+
+BROAD_06 = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad" / \
+    "06_undisturbed_fast_rotation_A.mat"
+
+
+@pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
+@pytest.mark.parametrize("method", ["vqf", "vqf-offline"])
+def test_vqf_integrates_a_short_hole(method):
+    """Session 6, T6-16: BROAD trial 06 (fast rotation, 285.7 Hz) with 10 samples (35 ms)
+    missing at t = 98 s, below step_cap: VQF steps by one fixed period, so the hole's nine
+    further periods of rotation were lost: 0.645° → 1.342° (online), 0.605° → 0.855°
+    (offline). The hole filled by its neighbours' interpolation: within 3 % of the trial
+    without it."""
+    from conftest import broad_trial
+
+    from imucal.analysis.fuse import inclination_rmse_deg
+
+    data, m = broad_trial(str(BROAD_06))
+    q_true = np.asarray(m["opt_quat"], float)
+    keep = np.r_[0:27999, 28009:data.n]  # the tester's awk 'NR<28000 || NR>=28010'
+    holed = dataclasses.replace(data, t=data.t[keep], accel=data.accel[keep],
+                                gyro=data.gyro[keep])
+    ok = np.all(np.isfinite(q_true), axis=1)
+    whole = inclination_rmse_deg(fuse(data, fuse_settings(method)).q[ok], q_true[ok])
+    got = inclination_rmse_deg(fuse(holed, fuse_settings(method)).q[ok[keep]],
+                               q_true[keep][ok[keep]])
+    assert got < 1.03 * whole, (got, whole)

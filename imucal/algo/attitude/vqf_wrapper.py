@@ -23,6 +23,36 @@ def vqf_attitude(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bo
     return q, b
 
 
+def hole_rows(t: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The short holes in regular samples of period ``ts``: for each interval that spans
+    two periods or more (round(dt/ts) ≥ 2: a dropped sample, not a jittering clock), the
+    rows that follow it and how many periods it spans; None without one. VQF steps by one
+    fixed period whatever the time stamps say, so a hole of ten samples (35 ms on BROAD's
+    285.7 Hz) was integrated as one period: nine periods of rotation lost, offline VQF
+    0.645° → 1.342° on BROAD trial 06 (session 6, T6-16)."""
+    if len(t) < 2 or not ts > 0:
+        return None
+    periods = np.rint(np.diff(t) / ts)
+    k = np.flatnonzero(periods >= 2)
+    return None if not len(k) else (k + 1, periods[k].astype(np.int64))
+
+
+def fill_holes(x: np.ndarray, rows: np.ndarray, periods: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` (N×3) with each hole (:func:`hole_rows`) filled by ``periods − 1`` rows
+    interpolated linearly between its neighbours (a rate integrated over them is the
+    trapezoid over the hole), and where the original rows are in the result."""
+    extra = np.zeros(len(x), np.int64)
+    extra[rows] = periods - 1
+    where = np.arange(len(x)) + np.cumsum(extra)
+    out = np.empty((int(where[-1]) + 1, x.shape[1]))
+    out[where] = x
+    for k, m in zip(rows.tolist(), periods.tolist(), strict=True):
+        f = (np.arange(1, m) / m)[:, None]
+        out[where[k - 1] + 1:where[k]] = x[k - 1] + f * (x[k] - x[k - 1])
+    return out, where
+
+
 def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False,
             bias: np.ndarray | None = None, sigma_rows: np.ndarray | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -33,12 +63,22 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
     rad/s, removed first; None: none). ``sigma_rows`` (ascending sample indices): the σ at
     those rows only; None: every sample. Online: a block of :data:`BLOCK` samples at a time;
     offline: :func:`~imucal.algo.attitude.offline_vqf.offline_vqf`, also a block at a time
-    (:func:`vqf_run_reference` is the package's one call on whole arrays)."""
+    (:func:`vqf_run_reference` is the package's one call on whole arrays). Holes of a few
+    samples are filled first (:func:`fill_holes`)."""
     try:
         from vqf import VQF
     except ImportError:  # pragma: no cover - vqf is a dependency
         raise ImucalError("the vqf method needs the vqf package: pip install vqf") from None
     ts = float(np.median(np.diff(t)))
+    holes = hole_rows(t, ts)
+    if holes is not None:  # VQF on the holes filled, its results at the samples' rows
+        g2, where = fill_holes(np.asarray(gyro, float), *holes)
+        a2, _ = fill_holes(np.asarray(accel, float), *holes)
+        t2 = t[0] + ts * np.arange(len(g2))
+        rows2 = None if sigma_rows is None else where[np.asarray(sigma_rows)]
+        q, bq, rest, sigma = vqf_run(g2, a2, t2, offline, bias, rows2)
+        del g2, a2
+        return q[where], bq[where], rest[where], sigma if rows2 is not None else sigma[where]
     b = None if bias is None else np.asarray(bias, np.float64)
     if offline:  # offlineVQF's result to the bit, a block at a time (its own: ≈ 170 B/sample)
         return offline_vqf(gyro, accel, ts, b, sigma_rows)
