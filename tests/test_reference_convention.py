@@ -184,3 +184,22 @@ def test_a_reference_that_cannot_be_checked_says_so(tmp_path):
                            d.rate_hz, "ref.csv")
     assert w is not None and "the reference's convention could not be checked (no rest in " \
         "the recording" in w and "make sure it is sensor → ENU, scalar first" in w
+
+
+def test_a_drones_steady_turns_are_no_rests_to_check_its_truth_at(tmp_path):
+    """A simulated drone (seed 3, 60 s): fuse's rest detector passes 59.7 s of it, most of
+    it steady banked turns where the accelerometer reads g / cos(bank) along the body's z;
+    its own truth was warned '21° off at rest'. Rests more than 10 % from 1 g are left out:
+    the truth passes, and its sensor → NED form is still refused."""
+    from imucal.analysis import reference_check as rc
+    from imucal.analysis.fuse import quasi_static
+    from imucal.errors import ImucalError
+
+    simulate(SimSettings(scenario="drone", seed=3, duration_s=60.0)).write(tmp_path / "d.mcap")
+    d = load_imu(tmp_path / "d.mcap")
+    assert d.truth_q is not None
+    rest = quasi_static(d)
+    assert rest.mean() > 0.9  # the turns count as rest
+    assert rc.check_reference(d.accel, d.truth_q, rest, d.rate_hz, "ref") is None
+    with pytest.raises(ImucalError, match="read as sensor → NED"):
+        rc.check_reference(d.accel, _ned(d.truth_q), rest, d.rate_hz, "ref")

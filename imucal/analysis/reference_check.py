@@ -135,11 +135,15 @@ def vertical_disagreement(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndarray
                           ) -> tuple[float, list[tuple[float, Reading]]] | None:
     """(median angle, degrees, between the reference's vertical in the documented reading and
     the accelerometer's at the ``rest`` samples; each other reading's median angle, best
-    first), or None when fewer than :data:`MIN_REST_SAMPLES` rest samples have a reference."""
+    first), or None when fewer than :data:`MIN_REST_SAMPLES` rest samples have a reference.
+    Rest samples whose acceleration is more than :data:`STEADY_G` from 1 g are left out: a
+    steady banked turn passes fuse's rest detector (its rates and specific force constant)
+    while the accelerometer reads g / cos(bank) along the body's z (a simulated drone, seed 3:
+    its truth 21° "off" at such rests, warned, before session 6 T6-17)."""
     ok = rest & np.all(np.isfinite(q_ref), axis=1)
     a = accel[ok]
     norm = np.linalg.norm(a, axis=1)
-    good = norm > 0
+    good = (norm > 0) & (np.abs(norm - mpu6050.G0) <= STEADY_G * mpu6050.G0)  # not a turn
     if int(good.sum()) < MIN_REST_SAMPLES:
         return None
     a_unit = a[good] / norm[good, None]
