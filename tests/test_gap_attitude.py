@@ -336,3 +336,27 @@ def test_vqf_integrates_a_short_hole(method):
     got = inclination_rmse_deg(fuse(holed, fuse_settings(method)).q[ok[keep]],
                                q_true[keep][ok[keep]])
     assert got < 1.03 * whole, (got, whole)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_gap_that_ends_in_a_coordinated_turn_is_not_realigned(tmp_path, seed):
+    """Session 6, T6-20: simulated drones with ``--gaps 10``, whose gaps end in coordinated
+    turns (|a| 1.06-1.26 g, turning at 20-40 deg/s): the accelerometer reads "level" there,
+    and pieces re-aligned from it started the bank angle off: quaternion 17.3° and 13.8°
+    (seeds 3, 4; 2.7° and 2.6° without the gaps), smoother 12.5° and 4.4°. Within twice the
+    gap-free RMSE now (the smoother: a piece that starts in a turn joins the one before)."""
+    import imucal
+
+    data = {}
+    for gaps in (0, 10):
+        path = tmp_path / f"d{gaps}.mcap"
+        simulate(SimSettings(scenario="drone", seed=seed, duration_s=60.0, gaps=gaps)
+                 ).write(path)
+        data[gaps] = imucal.load(path)
+    d0, d10 = data[0], data[10]
+    assert d0.truth_q is not None and d10.truth_q is not None
+    assert len(gap_pieces(d10.t, step_cap(d10.rate_hz))) > 5
+    for method in ("quaternion", "smoother"):
+        whole = rmse(fuse(d0, fuse_settings(method)), d0.truth_q)
+        got = rmse(fuse(d10, fuse_settings(method)), d10.truth_q)
+        assert got < 2.0 * max(whole, 2.5), (method, got, whole)

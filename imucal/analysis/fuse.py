@@ -26,6 +26,7 @@ from imucal.algo.attitude.gaps import (
     bias_random_walk_rad_s,
     carried_sigma,
     hold_heading,
+    turning,
     yaw_rad,
 )
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
@@ -274,7 +275,8 @@ GAP_AFTER = {
     "quaternion": "after each gap the filter re-aligns roll and pitch from the accelerometer "
                   "and keeps its gyro bias; the heading is held across it",
     "smoother": "after each gap the smoother re-aligns roll and pitch from the accelerometer "
-                "and keeps its gyro bias; the heading is held across it",
+                "(not in a coordinated turn, where it carries on across the gap) and keeps "
+                "its gyro bias; the heading is held across it",
 }
 """What each method does after a gap (:func:`gap_warning`); VQF's as the quaternion filter's."""
 
@@ -480,7 +482,9 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
     settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
     g_in = g if b_rest is None else g - b_rest
-    pieces = merge_short_pieces(gap_pieces(t, step_cap(fs)), SMOOTH_PIECE_MIN_ROWS)
+    pieces = _turn_merged_pieces(
+        merge_short_pieces(gap_pieces(t, step_cap(fs)), SMOOTH_PIECE_MIN_ROWS), g_in, a, t,
+        s.tau_s, g_rest, settings.bias, b_first if b_rest is None else None)
     if len(pieces) == 1:  # the bias at bias_rows only (48 B per sample; issue 19 item 5)
         q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp,
                               bias_rows=bias_rows)
@@ -493,6 +497,27 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
                                       _calibration_check(data, b_first), bias_rows=bias_rows),
                            data, b_rest, b_first is not None, rest_sigma)
+
+
+def _turn_merged_pieces(pieces: list[slice], g: np.ndarray, a: np.ndarray, t: np.ndarray,
+                        seconds: float, gravity_mps2: float, qs: QuaternionFilterSettings,
+                        bias: np.ndarray | None) -> list[slice]:
+    """The smoother's ``pieces`` (:func:`gap_pieces`) with each that starts in a coordinated
+    turn (:func:`turning` over its first ``seconds``, the tilt its smoother would take from
+    the accelerometer: ``g`` less ``bias``, the quaternion filter's turn thresholds in ``qs``,
+    ``gravity_mps2`` the norm seen at rest) joined to the piece before it, which carries its
+    state across the gap. There the accelerometer reads "level", and a piece smoothed alone
+    started the bank angle off (session 6, T6-20: simulated drone seed 3 with --gaps 10,
+    12.5° where 2.5° without the gaps)."""
+    b = np.zeros(3) if bias is None else np.asarray(bias, float)
+    out: list[slice] = []
+    for p in pieces:
+        if out and turning(g[p] - b, a[p], t[p], seconds, gravity_mps2, qs.disturbance_mps2,
+                           math.radians(qs.turn_rate_dps)):
+            out[-1] = slice(out[-1].start, p.stop)
+        else:
+            out.append(p)
+    return out
 
 
 def _first_rest_bias(data: ImuData) -> np.ndarray | None:

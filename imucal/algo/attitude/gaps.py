@@ -4,7 +4,9 @@
 A gyro's bias does not change across a dropout: the next stretch starts from the bias
 estimated before it, its σ grown by the bias's random walk over the gap's duration
 (:func:`carried_sigma`). The attitude does: roll and pitch are re-aligned from the
-accelerometer after the gap, and the heading (which 6 axes cannot measure) is held — the
+accelerometer after the gap — unless the stretch after it starts in a coordinated turn
+(:func:`turning`), where the accelerometer reads "level" and the smoother carries on across
+the gap instead — and the heading (which 6 axes cannot measure) is held — the
 stretch after the gap starts at the last heading before it (:func:`hold_heading`), off by the
 turn about the vertical made during the gap, which nothing measured (README, fuse)."""
 
@@ -47,3 +49,24 @@ def hold_heading(q: np.ndarray, heading_rad: float) -> np.ndarray:
     for a in range(0, len(q), quat.BLOCK):  # a block's temporaries (issue 19 item 5)
         q[a:a + quat.BLOCK] = quat.multiply(turn, q[a:a + quat.BLOCK])
     return q
+
+
+def turning(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, seconds: float,
+            gravity_mps2: float, disturbance_mps2: float, turn_rate_rad_s: float) -> bool:
+    """Whether the first ``seconds`` of a stretch (``gyro`` with its bias removed) are a
+    coordinated turn, as the quaternion filter's turn detector has it
+    (QuaternionFilterSettings.disturbance_mps2, turn_rate_dps): their specific force's mean
+    norm more than ``disturbance_mps2`` above ``gravity_mps2`` (the norm seen at rest) and
+    their mean rate about the accelerometer's mean direction (the vertical the accelerometer
+    shows) above ``turn_rate_rad_s``. In such a turn the accelerometer reads "level" (g/cos φ
+    along the body's z axis), and a tilt re-aligned from it is off by the bank angle (session
+    6, T6-20); a stretch that rotates with the norm at g (a pitch or roll manoeuvre) or
+    accelerates without turning is not one: its accelerometer, averaged in the gyro's frame
+    (:func:`imucal.algo.attitude.tilt.start_in_motion`), shows the vertical."""
+    n = max(1, int(np.searchsorted(t, t[0] + seconds)))
+    acc = np.asarray(accel[:n], float)
+    norm = float(np.linalg.norm(acc, axis=1).mean())
+    m = acc.mean(axis=0)
+    up = m / max(float(np.linalg.norm(m)), 1e-12)
+    about_up = abs(float(np.asarray(gyro[:n], float).mean(axis=0) @ up))
+    return norm - gravity_mps2 > disturbance_mps2 and about_up > turn_rate_rad_s
