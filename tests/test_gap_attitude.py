@@ -360,3 +360,25 @@ def test_a_gap_that_ends_in_a_coordinated_turn_is_not_realigned(tmp_path, seed):
         whole = rmse(fuse(d0, fuse_settings(method)), d0.truth_q)
         got = rmse(fuse(d10, fuse_settings(method)), d10.truth_q)
         assert got < 2.0 * max(whole, 2.5), (method, got, whole)
+
+
+@pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
+def test_a_fast_hand_held_rotation_is_no_coordinated_turn():
+    """BROAD trial 06 with 90 samples (0.32 s) missing at t = 98 s (session 6, T6-16's
+    reproduction): its norm and axis swing, and the smoother's piece after the gap is
+    re-aligned, not joined to the one before (that stepped over the gap: 0.61° → 4.67°)."""
+    from conftest import broad_trial
+
+    from imucal.analysis.fuse import inclination_rmse_deg
+
+    data, m = broad_trial(str(BROAD_06))
+    q_true = np.asarray(m["opt_quat"], float)
+    keep = np.r_[0:27999, 28089:data.n]  # the tester's awk 'NR<28000 || NR>=28090'
+    holed = dataclasses.replace(data, t=data.t[keep], accel=data.accel[keep],
+                                gyro=data.gyro[keep])
+    ok = np.all(np.isfinite(q_true), axis=1)
+    whole = inclination_rmse_deg(fuse(data, fuse_settings("smoother")).q[ok], q_true[ok])
+    r = fuse(holed, fuse_settings("smoother"))
+    assert any("pieces" in n for n in r.notes)
+    got = inclination_rmse_deg(r.q[ok[keep]], q_true[keep][ok[keep]])
+    assert got < 1.05 * whole, (got, whole)

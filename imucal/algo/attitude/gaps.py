@@ -54,7 +54,8 @@ def hold_heading(q: np.ndarray, heading_rad: float) -> np.ndarray:
 def turning(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, seconds: float,
             gravity_mps2: float, disturbance_mps2: float, turn_rate_rad_s: float) -> bool:
     """Whether the first ``seconds`` of a stretch (``gyro`` with its bias removed) are a
-    coordinated turn, as the quaternion filter's turn detector has it
+    coordinated turn (in :data:`TURN_WINDOW_S` windows, for half of them or more in a row),
+    as the quaternion filter's turn detector has it
     (QuaternionFilterSettings.disturbance_mps2, turn_rate_dps): their specific force's mean
     norm more than ``disturbance_mps2`` above ``gravity_mps2`` (the norm seen at rest) and
     their mean rate about the accelerometer's mean direction (the vertical the accelerometer
@@ -64,9 +65,24 @@ def turning(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, seconds: float,
     accelerates without turning is not one: its accelerometer, averaged in the gyro's frame
     (:func:`imucal.algo.attitude.tilt.start_in_motion`), shows the vertical."""
     n = max(1, int(np.searchsorted(t, t[0] + seconds)))
-    acc = np.asarray(accel[:n], float)
-    norm = float(np.linalg.norm(acc, axis=1).mean())
-    m = acc.mean(axis=0)
-    up = m / max(float(np.linalg.norm(m)), 1e-12)
-    about_up = abs(float(np.asarray(gyro[:n], float).mean(axis=0) @ up))
-    return norm - gravity_mps2 > disturbance_mps2 and about_up > turn_rate_rad_s
+    w = max(1, int(np.searchsorted(t, t[0] + TURN_WINDOW_S)))
+    run = longest = 0
+    for a in range(0, n, w):  # window by window: a turn lasts, a swing does not
+        acc = np.asarray(accel[a:min(a + w, n)], float)
+        norm = float(np.linalg.norm(acc, axis=1).mean())
+        m = acc.mean(axis=0)
+        up = m / max(float(np.linalg.norm(m)), 1e-12)
+        about_up = abs(float(np.asarray(gyro[a:min(a + w, n)], float).mean(axis=0) @ up))
+        run = run + 1 if norm - gravity_mps2 > disturbance_mps2 and \
+            about_up > turn_rate_rad_s else 0
+        longest = max(longest, run)
+    return longest * TURN_WINDOW_S >= 0.5 * seconds
+
+
+TURN_WINDOW_S = 0.5
+"""The windows :func:`turning` checks one by one: the quaternion filter's turn detector's
+average (QuaternionFilterSettings.disturbance_tau_s). A turn holds in consecutive windows over
+half the stretch it looks at or more; a hand-held fast rotation's norm and axis swing from
+one to the next (BROAD trial 06 after its 0.32 s gap: 1 s at most, against 2.5 s for the
+simulated drone seed 3's turn at 19 s; the mean over 3 s passed both, and the smoother stepped
+over BROAD's gap: 0.61° → 4.67°)."""
