@@ -1,7 +1,7 @@
 """Session store benchmark: imucal's chunk reader against np.load, the mcap library and Parquet.
 
 Builds a session (simulated static MPU-6050 at 1 kHz, so the data compress like real data;
-10 M samples by default) in the default block layout (zstd-3) and the same samples in the
+10 M samples by default) in the default block layout (revision 2, lz4) and the same samples in the
 per-sample layout (lz4), then in fresh processes, interleaved round by round, measures the load
 time and peak memory of:
   imucal        read_session of the block-layout session (every chunk CRC-checked, each array
@@ -27,19 +27,14 @@ checksums within it too (finding T15); load ≤ 2.5× np.load, file ≤ 0.7× th
 writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap (per-sample layout: a block
 session has a message per chunk, so iter_messages is no longer the slow peer).
 
-Measured, 4 M samples (--samples 4000000 --rounds 3 --repeat 3 --skip-mcap, two runs), on the
-2-core machine shared with other jobs (load average 9–12, so wall times are inflated 3–6×;
-sizes are exact), CPU seconds of all threads against np.load's 0.024–0.025 s: blocks zstd-3
-(default) 0.292–0.339 s = 12.4–13.7×, its floor 0.279–0.297 s; per sample lz4 0.157–0.177 s =
-6.7–7.5×; blocks lz4 10–11×, blocks uncompressed 5.2–5.5×; best wall (load average 9) blocks
-0.377 s = 8.7× np.load's 0.043 s, per sample 0.158 s = 3.7×, Parquet 0.421 s. Sizes against the
-raw arrays: blocks zstd-3 0.514× (= Parquet's 0.52×), zstd-1 0.613×, lz4 0.768×, none 1.004×;
-per sample lz4 1.521×, zstd-1 1.255×. Writing (wall): blocks zstd-3 1.00–2.51 M samples/s
-(5.2–5.9 per CPU second), per sample lz4 0.64–3.20 (4.7–6.5). The load target is
-not met by either layout: zstd decodes the block columns at ~0.9 GB/s on a core, and no codec
-that meets 0.7× decodes faster (docs/session-format.md, "Load time"). The figures of the
-per-sample layout before the block layout (10 M samples, load average 9–14): imucal 6.8–7.5×
-np.load's CPU, its floor 6.6×, the CRC 6 %.
+Measured, block revision 2 (times as a base plus uint32 offsets; docs/session-format.md, "Load
+time"), 4 M samples of this session, fresh processes, three interleaved rounds, load average
+8.4–8.8: lz4 (the default) 0.681× the raw arrays, load CPU 0.177–0.187 s = 4.1–4.6× np.load's
+0.041–0.044 s (wall 3.4–7.1×), writing 4.1 M samples/s (10.9 per CPU second); zstd-1 0.557×,
+6.0–8.4×; uncompressed 3.4–4.2×. Revision 1 (whole uint64 times) zstd-3, its default: 0.514×,
+7.1–9.1×. The load target is not met: the reader's per-chunk work and its misaligned copies are
+left (see the docs). The figures before the block layout (10 M samples, per-sample layout, load
+average 9–14): imucal 6.8–7.5× np.load's CPU, its floor 6.6×, the CRC 6 %.
 Finding T15, 3.6 M samples (1 h at 1 kHz, per-sample layout, 186 MB; load average 7–11): the
 metadata checksums cost about 0.2 ms per load (CPU 0.150–0.162 s checked vs 0.153–0.163 s
 unchecked; median of 12 interleaved rounds' wall ratios 0.999×); the data-section CRC 15.6 ms
@@ -119,7 +114,7 @@ def build(n: int, path: Path, parquet: Path, npdir: Path) -> tuple[dict, dict, o
     for k, v in arrays.items():
         np.save(npdir / f"{k}.npy", v)
     decoded = sum(a.nbytes for a in arrays.values())
-    write_s = write(path, arrays, config, None, None)  # the default: blocks, zstd-3
+    write_s = write(path, arrays, config, None, None)  # the default: blocks, lz4
     samples_s = write(per_sample(path), arrays, config, None, None, "samples")  # lz4
     return ({"write_s": write_s, "samples_write_s": samples_s, "decoded_bytes": decoded,
              "file_bytes": path.stat().st_size,
@@ -180,7 +175,7 @@ def run(p, pq):
     chunks = [mr.parse_chunk_index(src.read(body, ln)) for op, body, ln
               in mr.iter_records(src, start, src.size - 8 - mr.FOOTER_SIZE)
               if op == mr.OP_CHUNK_INDEX]
-    fields, head = ss.SAMPLE_BLOCK_FIELDS, ss.MESSAGE_HEADER_SIZE
+    fields, head = ss.SAMPLE_BLOCK2_FIELDS, ss.MESSAGE_HEADER_SIZE
     sizes = [ss.block_samples(fields, mr._U64.unpack_from(src.read(off + 9 + 16, 8))[0] - head)
              for off, _ in chunks]
     n = sum(sizes)
@@ -197,8 +192,9 @@ def run(p, pq):
         cols = ss.decode_block(fields, memoryview(data)[head:])
         a, b = starts[i], starts[i] + sizes[i]
         out["counter"][a:b] = cols["counter"]
-        out["device_time_us"][a:b] = cols["device_time_us"]
-        out["log_time"][a:b] = cols["log_time_ns"]
+        np.add(cols["device_time_offset_us"], cols["device_time_base_us"],
+               out=out["device_time_us"][a:b])
+        np.add(cols["log_time_offset_ns"], cols["log_time_base_ns"], out=out["log_time"][a:b])
         for j, name in enumerate(ss.RAW_COLUMNS):
             out["raw"][a:b, j] = cols[name]
     with ThreadPoolExecutor(2) as pool:
@@ -331,6 +327,7 @@ def main() -> None:
         child(kind, path, parquet, int(repeat))
         return
     from imucal.session import records as mr
+    from imucal.session.writer import BLOCK_COMPRESSION
 
     load0 = os.getloadavg()
     WORK.mkdir(exist_ok=True)
@@ -341,7 +338,7 @@ def main() -> None:
     print(f"session: {n:,} samples (simulated, static, 1 kHz); raw arrays (raw, counter, "
           f"device_time_us, log_time_ns) {raw_b / 1e6:.0f} MB = {raw_b / n:.0f} B/sample")
     # loads, interleaved so that machine load hits all alike; "imucal" reads the default
-    # layout (blocks, zstd-3), "samples" the same session in the per-sample layout (lz4)
+    # layout (blocks, lz4), "samples" the same session in the per-sample layout (lz4)
     kinds = ["imucal", "samples", "imucal-nocrc", "imucal-nometa", "floor", "npload", "parquet"]
     where = {k: path for k in kinds} | {"samples": per_sample(path)}
     res: dict[str, list] = {k: [] for k in kinds}
@@ -389,7 +386,7 @@ def main() -> None:
 
     print(f"\ntargets (issue 19 item 6, issue 18), load average {load0[0]:.1f} at the start, "
           f"{load1[0]:.1f} at the end ({os.cpu_count()} cores); the default layout (blocks, "
-          f"zstd-{mr.BLOCK_ZSTD_LEVEL}) beside the per-sample one (lz4):")
+          f"{BLOCK_COMPRESSION}) beside the per-sample one (lz4):")
     for k, what in (("imucal", "blocks "), ("samples", "samples")):
         r_load = best[k] / best["npload"]
         print(f"  load   {what} {best[k]:.3f} s vs np.load {best['npload']:.3f} s of the same "
@@ -420,7 +417,7 @@ def main() -> None:
         print(f"  file   {what} {size / 1e6:.1f} MB vs raw arrays {raw_b / 1e6:.1f} MB: "
               f"{size / raw_b:.3f}× {verdict(size / raw_b, 0.7)}; vs Parquet (zstd) "
               f"{pq_size / 1e6:.1f} MB: {size / pq_size:.2f}× (Parquet/raw {pq_size / raw_b:.2f}×)")
-    for name, key in (("blocks ", "blocks zstd-" + str(mr.BLOCK_ZSTD_LEVEL)),
+    for name, key in (("blocks ", "blocks " + BLOCK_COMPRESSION),
                       ("samples", "samples lz4")):
         rows = [t for t in table if t[0] == key]
         first = b["write_s"] if name == "blocks " else b["samples_write_s"]

@@ -62,9 +62,9 @@ def test_a_cut_session_counts_the_truth_its_samples_lack(whole, tmp_path, fracti
     s, warned = _read(cut)
     assert s.truncated and s.samples > 0
     truth = np.empty(0, np.uint32) if s.truth is None else s.truth.counter
-    # every sample written had its truth: the ones recovered without it are what was lost
-    assert set(truth.tolist()) <= set(s.counter.tolist())
-    missing = s.samples - len(truth)
+    # every sample written had its truth: the ones recovered without it are what was lost (the
+    # truth of samples after the cut may be kept: its blocks need not end with the samples')
+    missing = s.samples - len(set(truth.tolist()) & set(s.counter.tolist()))
     assert s.lost_messages.get(ss.TRUTH_TOPIC, 0) == missing
     if missing:
         assert f"lost {missing:,} ground-truth messages" in warned

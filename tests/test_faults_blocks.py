@@ -70,7 +70,7 @@ class Blocks:
             ch = mr.parse_chunk(memoryview(self.data)[a + 9 : b])
             rec = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
             cid = int.from_bytes(rec[9:11], "little")
-            fields = {1: ss.SAMPLE_BLOCK_FIELDS, 2: ss.TRUTH_BLOCK_FIELDS}.get(cid)
+            fields = {1: ss.SAMPLE_BLOCK2_FIELDS, 2: ss.TRUTH_BLOCK_FIELDS}.get(cid)
             cols = ss.decode_block(fields, rec[ss.MESSAGE_HEADER_SIZE:]) if fields else None
             self.chunks.append((a, b, cid, None if cols is None else cols["counter"].copy()))
         self.first_chunk = self.chunks[0][0]

@@ -81,9 +81,9 @@ def test_block_layout_reads_as_the_per_sample_one(tmp_path, monkeypatch, compres
     slow = read_session_reference(blocks)
     assert np.array_equal(slow["raw"], raw) and np.array_equal(slow["counter"], counter)
     assert np.array_equal(slow["device_time_us"], dev) and np.array_equal(slow["log_time"], log)
-    assert fast.compression == ("zstd" if compression is None else compression)
+    assert fast.compression == ("lz4" if compression is None else compression)
     sample = next(c for c in fast.channels if c["topic"] == ss.SAMPLE_BLOCK_TOPIC)
-    assert sample["samples"] == 30_001 and sample["schema"] == ss.SAMPLE_BLOCK_SCHEMA
+    assert sample["samples"] == 30_001 and sample["schema"] == ss.SAMPLE_BLOCK2_SCHEMA
 
 
 def test_every_block_message_decodes_with_other_readers(tmp_path):
@@ -107,8 +107,13 @@ def test_every_block_message_decodes_with_other_readers(tmp_path):
                         m.gyro_z]
                 assert np.array_equal(np.array(cols, np.int16).T, raw[i : i + k])
                 assert np.array_equal(np.array(m.counter, np.uint32), counter[i : i + k])
-                assert np.array_equal(np.array(m.device_time_us, np.uint64), dev[i : i + k])
-                assert np.array_equal(np.array(m.log_time_ns, np.uint64), log[i : i + k])
+                assert m.device_time_base_us == dev[i] and m.log_time_base_ns == log[i]
+                assert np.array_equal(m.device_time_base_us
+                                      + np.array(m.device_time_offset_us, np.uint64),
+                                      dev[i : i + k])
+                assert np.array_equal(m.log_time_base_ns
+                                      + np.array(m.log_time_offset_ns, np.uint64),
+                                      log[i : i + k])
             elif ch.topic == ss.TRUTH_BLOCK_TOPIC:
                 k = len(m.counter)
                 assert np.array_equal(np.array([m.qw, m.qx, m.qy, m.qz]).T, q[i : i + k])
@@ -127,14 +132,15 @@ def test_every_block_message_decodes_with_other_readers(tmp_path):
             if conn.topic == ss.SAMPLE_BLOCK_TOPIC:
                 i = counts.get(conn.topic, 0)
                 assert np.array_equal(m.gyro_z, raw[i : i + len(m.counter), 6])
-                assert np.array_equal(m.log_time_ns, log[i : i + len(m.counter)])
+                assert np.array_equal(m.log_time_base_ns + m.log_time_offset_ns.astype(np.uint64),
+                                      log[i : i + len(m.counter)])
                 counts[conn.topic] = i + len(m.counter)
     assert counts == {ss.SAMPLE_BLOCK_TOPIC: 9_999}
 
 
 def test_block_chunks_follow_the_one_second_rule(tmp_path):
     """One block message per chunk, about a second at the nominal rate (at least 2048
-    samples), zstd by default: what a flipped bit can cost (docs/session-format.md)."""
+    samples), lz4 by default: what a flipped bit can cost (docs/session-format.md)."""
     for rate, want in ((1000.0, 2048), (4000.0, 4000), (100.0, 2048)):
         raw, counter, dev, log = random_samples(10_000, seed=5)
         path = tmp_path / f"r{int(rate)}.mcap"
@@ -145,10 +151,10 @@ def test_block_chunks_follow_the_one_second_rule(tmp_path):
             summary = make_reader(f).get_summary()
             assert summary is not None
             for ci in summary.chunk_indexes:
-                assert ci.compression == "zstd"
+                assert ci.compression == "lz4"
                 assert len(ci.message_index_offsets) == 1
             for _s, _c, message in make_reader(open(path, "rb")).iter_messages():
-                n = ss.block_samples(ss.SAMPLE_BLOCK_FIELDS, len(message.data))
+                n = ss.block_samples(ss.SAMPLE_BLOCK2_FIELDS, len(message.data))
                 sizes.append(n)
         assert sizes[:-1] == [want] * (len(sizes) - 1) and sum(sizes) == 10_000
 
@@ -162,20 +168,26 @@ def test_write_session_converts_a_session_between_layouts(tmp_path, flight_sessi
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             same_data(read_session(out), s)
-    assert (tmp_path / "blocks.mcap").stat().st_size < 0.5 * (tmp_path / "samples.mcap").stat().st_size
+    # LZ4 blocks (the default): 0.51× the per-sample file here, the float64 truth being most of
+    # it (zstd-3 blocks: 0.46×; docs/session-format.md, "Size")
+    assert (tmp_path / "blocks.mcap").stat().st_size < 0.55 * (tmp_path / "samples.mcap").stat().st_size
 
 
+@pytest.mark.parametrize("fields", [ss.SAMPLE_BLOCK2_FIELDS, ss.SAMPLE_BLOCK_FIELDS,
+                                    ss.TRUTH_BLOCK_FIELDS], ids=["raw2", "raw1", "truth"])
 @pytest.mark.parametrize("n", [1, 2, 3, 2047, 2048, 2049])
-def test_block_payload_sizes_name_their_sample_count(n):
+def test_block_payload_sizes_name_their_sample_count(n, fields):
     """A block's size gives its sample count (how the reader plans a chunk's rows before
-    decompressing it), and decoding inverts encoding."""
+    decompressing it), and decoding inverts encoding (revision 2's bases are scalars)."""
     rng = np.random.default_rng(n)
-    cols = {name: rng.integers(0, 1000, n).astype(dt) for name, dt in ss.SAMPLE_BLOCK_FIELDS}
-    payload = ss.encode_block(ss.SAMPLE_BLOCK_FIELDS, cols)
-    assert ss.block_samples(ss.SAMPLE_BLOCK_FIELDS, len(payload)) == n
-    back = ss.decode_block(ss.SAMPLE_BLOCK_FIELDS, payload)
+    cols = {name: rng.integers(0, 1000, 1 if dt[0] not in "<>|=" else n).astype(dt)
+            for name, dt in fields}
+    payload = ss.encode_block(fields, {k: v[0] if len(v) == 1 and k.endswith(("_us", "_ns"))
+                                       and "base" in k else v for k, v in cols.items()})
+    assert ss.block_samples(fields, len(payload)) == n
+    back = ss.decode_block(fields, payload)
     assert back is not None and all(np.array_equal(back[k], v) for k, v in cols.items())
-    assert ss.decode_block(ss.SAMPLE_BLOCK_FIELDS, payload[:-2]) is None
+    assert ss.decode_block(fields, payload[:-2]) is None
 
 
 def test_info_and_export_say_the_same_of_either_layout(tmp_path):
@@ -199,3 +211,62 @@ def test_info_and_export_say_the_same_of_either_layout(tmp_path):
     run_here("export", log, "-o", tmp_path / "a.csv")
     run_here("export", blocks, "-o", tmp_path / "b.csv")
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+
+
+def test_blocks_end_where_a_time_offset_would_not_fit(tmp_path):
+    """Revision 2 keeps each time as the block's first sample's plus a uint32 offset: a block
+    ends before a sample whose device or log time is earlier than the first's (a device reset,
+    a host clock stepped back) or more than 2³²−1 µs / ns after it (log time: 4.29 s, so at
+    100 Hz a block holds at most 430 samples); every sample reads back bit-exact."""
+    n = 5000
+    raw, counter, dev, log = random_samples(n, seed=9)
+    log = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.uint64) * 10_000_000  # 100 Hz
+    dev[3000:] -= dev[3000] - 5  # the device reset: its clock restarts near 0
+    log[4000:] -= np.uint64(2_000_000_000)  # the host's clock stepped back 2 s
+    dev[4500:] += np.uint64(1 << 33)  # a device-time jump no uint32 offset holds
+    path = tmp_path / "b.mcap"
+    with SessionWriter(path, SensorConfig(rate_hz=100.0), layout="blocks") as w:
+        for a in range(0, n, 777):
+            w.write_samples(raw[a : a + 777], counter[a : a + 777], dev[a : a + 777],
+                            log[a : a + 777])
+    s = read_session(path)
+    assert np.array_equal(s.raw, raw) and np.array_equal(s.device_time_us, dev)
+    assert np.array_equal(s.log_time_ns, log) and np.array_equal(s.counter, counter)
+    slow = read_session_reference(path)
+    assert np.array_equal(slow["device_time_us"], dev) and np.array_equal(slow["log_time"], log)
+    starts = []
+    with open(path, "rb") as f:
+        for _s, ch, message in make_reader(f).iter_messages(log_time_order=False):
+            if ch.topic == ss.SAMPLE_BLOCK_TOPIC:
+                starts.append(message.sequence)
+    ends = [*starts[1:], n]
+    assert all(0 < e - a <= 430 for a, e in zip(starts, ends, strict=True))
+    for at in (3000, 4000, 4500):  # each step starts a block
+        assert at in starts
+    for a, e in zip(starts, ends, strict=True):
+        assert np.all(dev[a:e] >= dev[a]) and np.all(dev[a:e] - dev[a] <= ss.OFFSET_LIMIT)
+        assert np.all(log[a:e] >= log[a]) and np.all(log[a:e] - log[a] <= ss.OFFSET_LIMIT)
+        if e < n:  # and it ended only because the next sample did not fit
+            nxt = e
+            assert (dev[nxt] < dev[a] or dev[nxt] - dev[a] > ss.OFFSET_LIMIT
+                    or log[nxt] < log[a] or log[nxt] - log[a] > ss.OFFSET_LIMIT
+                    or e - a == w.chunk_samples)
+
+
+def test_revision_1_blocks_still_read(tmp_path, monkeypatch):
+    """Sessions written with the first block revision (whole uint64 times, the day it was
+    introduced) read as before, on every path."""
+    from imucal.session import writer
+
+    monkeypatch.setattr(writer, "SAMPLE_BLOCK_REVISION", 1)
+    per_sample, blocks, (raw, counter, dev, log, q, omega) = write_both(tmp_path, 20_001)
+    monkeypatch.undo()
+    (fast, fast_warn), (general, general_warn) = _read_both(blocks, monkeypatch)
+    assert not fast_warn and not general_warn
+    assert_same_session(fast, general)
+    sample = next(c for c in fast.channels if c["topic"] == ss.SAMPLE_BLOCK_TOPIC)
+    assert sample["schema"] == ss.SAMPLE_BLOCK_SCHEMA
+    same_data(fast, read_session(per_sample))
+    assert np.array_equal(fast.device_time_us, dev) and np.array_equal(fast.log_time_ns, log)
+    slow = read_session_reference(blocks)
+    assert np.array_equal(slow["device_time_us"], dev) and np.array_equal(slow["log_time"], log)

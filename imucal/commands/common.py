@@ -303,10 +303,10 @@ def _coverage(data: ImuData, q, name: str, unknown_rows: bool = False) -> None:
 
 
 CompressionOption = Annotated[Compression | None, typer.Option(
-    help="Chunk compression of the session file (default: zstd for the block layout, lz4 for "
-    "samples).", show_default=False)]
+    help="Chunk compression of the session file (default: lz4, the fastest to load; zstd "
+    "makes a block-layout file about 15 % smaller).", show_default=False)]
 LayoutOption = Annotated[Layout, typer.Option(
     help="How the session stores its samples: blocks (a message per chunk holding each field "
-    "as an array, about half the size of the decoded arrays) or samples (a /imu/raw message "
+    "as an array, 0.55–0.76× the size of the decoded arrays) or samples (a /imu/raw message "
     "per sample, e.g. to plot its fields in Foxglove; --ros-imu adds per-sample /imu/data to "
     "either). docs/session-format.md.")]

@@ -33,7 +33,7 @@ def log_kind(path: Path) -> str | None:
 
         topics = rosbag.mcap_imu_topics(path)
         if topics is not None and topics.get(ss.SAMPLE_TOPIC) != ss.SAMPLE_SCHEMA and \
-                topics.get(ss.SAMPLE_BLOCK_TOPIC) != ss.SAMPLE_BLOCK_SCHEMA and \
+                topics.get(ss.SAMPLE_BLOCK_TOPIC) not in ss.BLOCK_FIELDS and \
                 rosbag.IMU_TYPE in topics.values():
             return "rosbag"
     return None

@@ -173,10 +173,13 @@ class _BlockChannel:
         self.fields = ss.BLOCK_FIELDS[schema]
         self.topic, self.per_sample_topic = ss.BLOCK_OF[schema]
         self.truth = schema == ss.TRUTH_BLOCK_SCHEMA
+        self.offsets = schema == ss.SAMPLE_BLOCK2_SCHEMA
+        """Times as a base plus offsets (revision 2), not whole (revision 1)."""
         self.spec = _TRUTH_FIELDS if self.truth else _SAMPLE_FIELDS
         """The fields it is read into: the per-sample channel's."""
         self.sink = _Sink(self.spec, None)
-        self.sample_bytes = sum(np.dtype(dt).itemsize for _n, dt in self.fields)
+        self.sample_bytes = sum(np.dtype(dt).itemsize for _n, dt in self.fields
+                                if dt[0] in "<>|=")
 
     def samples_in(self, chunk_size: int) -> int | None:
         """The samples of a chunk of ``chunk_size`` uncompressed bytes holding one block
@@ -196,8 +199,14 @@ class _BlockChannel:
                 dest["omega"][start:stop, j] = columns[name]
             dest["log_time"][start:stop] = log_time
             return
-        dest["device_time_us"][start:stop] = columns["device_time_us"]
-        dest["log_time"][start:stop] = columns["log_time_ns"]
+        if self.offsets:  # revision 2: a base plus each sample's offset from it
+            np.add(columns["device_time_offset_us"], columns["device_time_base_us"],
+                   out=dest["device_time_us"][start:stop])
+            np.add(columns["log_time_offset_ns"], columns["log_time_base_ns"],
+                   out=dest["log_time"][start:stop])
+        else:
+            dest["device_time_us"][start:stop] = columns["device_time_us"]
+            dest["log_time"][start:stop] = columns["log_time_ns"]
         raw = dest["raw"]
         for j, name in enumerate(ss.RAW_COLUMNS):
             raw[start:stop, j] = columns[name]
@@ -1784,7 +1793,7 @@ def read_session_reference(path: str | Path) -> dict[str, np.ndarray]:
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for _schema, _channel, message, msg in reader.iter_decoded_messages(
-                topics=[ss.SAMPLE_TOPIC, ss.SAMPLE_BLOCK_TOPIC]):
+                topics=[ss.SAMPLE_TOPIC, ss.SAMPLE_BLOCK_TOPIC], log_time_order=False):
             if _channel.topic == ss.SAMPLE_TOPIC:
                 _encap, t_us, counter, *raw = fmt.unpack(message.data)
                 raws.append(raw)
@@ -1795,6 +1804,10 @@ def read_session_reference(path: str | Path) -> dict[str, np.ndarray]:
             for i in range(len(msg.counter)):
                 raws.append([getattr(msg, name)[i] for name in ss.RAW_COLUMNS])
                 counters.append(msg.counter[i])
+                if hasattr(msg, "device_time_base_us"):  # revision 2: base + offsets
+                    dev.append(int(msg.device_time_base_us) + int(msg.device_time_offset_us[i]))
+                    logs.append(int(msg.log_time_base_ns) + int(msg.log_time_offset_ns[i]))
+                    continue
                 dev.append(msg.device_time_us[i])
                 logs.append(msg.log_time_ns[i])
     return {

@@ -181,9 +181,9 @@ fixed-size records, no smaller (bench/bench_store.py measures them)."""
 
 
 BLOCK_ZSTD_LEVEL = 3
-"""zstd level of the block layout's chunks: on its columns level 3 takes the sample logs to
-0.57–0.63x their decoded arrays where level 1 leaves 0.66–0.73x (and -1 0.63–0.67x), and
-decompresses as fast (docs/session-format.md, "Size")."""
+"""zstd level of the block layout's chunks (``--compression zstd``; LZ4 is the default): on
+revision 2's columns level 3 takes the sample logs to 0.61–0.65x their decoded arrays where level
+1 leaves 0.62–0.66x, and decompresses as fast (docs/session-format.md, "The block layout")."""
 
 
 def compress(data, compression: str, level: int | None = None):

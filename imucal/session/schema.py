@@ -203,6 +203,10 @@ FIXED_SCHEMAS = {SAMPLE_SCHEMA: SAMPLE_PAYLOAD, TRUTH_SCHEMA: TRUTH_PAYLOAD}
 # "The block layout"): a chunk then compresses each field's values side by side, which is what
 # takes a session below the size of its decoded arrays.
 SAMPLE_BLOCK_TOPIC = "/imu/raw_block"
+_BLOCK_COUNTS_MSGDEF = "uint32[] counter\n" + "".join(
+    f"int16[] {name}\n" for name in ("accel_x", "accel_y", "accel_z", "temperature", "gyro_x",
+                                      "gyro_y", "gyro_z"))
+"""The last lines of both sample block revisions' definitions: the counter and the counts."""
 SAMPLE_BLOCK_SCHEMA = "imucal_msgs/msg/Mpu6050RawBlock"
 SAMPLE_BLOCK_MSGDEF = """\
 # Consecutive MPU-6050 samples exactly as the device produced them, one array element per
@@ -213,15 +217,7 @@ uint64[] device_time_us
 # The host's time of reception of each sample, ns since the Unix epoch (the MCAP log_time of
 # this message is its first sample's).
 uint64[] log_time_ns
-uint32[] counter
-int16[] accel_x
-int16[] accel_y
-int16[] accel_z
-int16[] temperature
-int16[] gyro_x
-int16[] gyro_y
-int16[] gyro_z
-"""
+""" + _BLOCK_COUNTS_MSGDEF
 SAMPLE_BLOCK_FIELDS: tuple[tuple[str, str], ...] = (
     ("device_time_us", "<u8"), ("log_time_ns", "<u8"), ("counter", "<u4"),
     ("accel_x", "<i2"), ("accel_y", "<i2"), ("accel_z", "<i2"), ("temperature", "<i2"),
@@ -231,6 +227,33 @@ SAMPLE_BLOCK_FIELDS: tuple[tuple[str, str], ...] = (
 only between the int16 arrays of an odd number of samples."""
 RAW_COLUMNS = ("accel_x", "accel_y", "accel_z", "temperature", "gyro_x", "gyro_y", "gyro_z")
 """The block's arrays that make up a session's N×7 ``raw`` counts, in its column order."""
+
+SAMPLE_BLOCK2_SCHEMA = "imucal_msgs/msg/Mpu6050RawBlock2"
+SAMPLE_BLOCK2_MSGDEF = """\
+# Consecutive MPU-6050 samples exactly as the device produced them, one array element per
+# sample: element i of every array belongs to the same sample, in the order they were read.
+# Each field means what the same field of imucal_msgs/msg/Mpu6050Raw means; raw counts at the
+# configured full-scale ranges (metadata record "imucal.config"). Revision 2 of
+# Mpu6050RawBlock: each time is a base plus an offset from it.
+# Sample i's device time, us: device_time_base_us + device_time_offset_us[i] (the first
+# sample's offset is 0; a block ends before a sample whose offset would not fit or be negative).
+uint64 device_time_base_us
+# Sample i's host time of reception, ns since the Unix epoch: log_time_base_ns +
+# log_time_offset_ns[i] (the MCAP log_time of this message is log_time_base_ns).
+uint64 log_time_base_ns
+uint32[] device_time_offset_us
+uint32[] log_time_offset_ns
+""" + _BLOCK_COUNTS_MSGDEF
+SAMPLE_BLOCK2_FIELDS: tuple[tuple[str, str], ...] = (
+    ("device_time_base_us", "u8"), ("log_time_base_ns", "u8"),
+    ("device_time_offset_us", "<u4"), ("log_time_offset_ns", "<u4"), ("counter", "<u4"),
+    ("accel_x", "<i2"), ("accel_y", "<i2"), ("accel_z", "<i2"), ("temperature", "<i2"),
+    ("gyro_x", "<i2"), ("gyro_y", "<i2"), ("gyro_z", "<i2"),
+)
+"""The fields of :data:`SAMPLE_BLOCK2_MSGDEF`, in order: a dtype without a byte-order mark
+(``u8``) is a scalar, the others sequences (:func:`block_layout`)."""
+OFFSET_LIMIT = 0xFFFFFFFF
+"""The largest time offset a revision-2 block holds (uint32)."""
 
 TRUTH_BLOCK_TOPIC = "/imucal/truth_block"
 TRUTH_BLOCK_SCHEMA = "imucal_msgs/msg/TruthBlock"
@@ -254,9 +277,12 @@ TRUTH_BLOCK_FIELDS: tuple[tuple[str, str], ...] = (
     ("wx", "<f8"), ("wy", "<f8"), ("wz", "<f8"), ("counter", "<u4"),
 )
 
-BLOCK_FIELDS = {SAMPLE_BLOCK_SCHEMA: SAMPLE_BLOCK_FIELDS, TRUTH_BLOCK_SCHEMA: TRUTH_BLOCK_FIELDS}
-"""Block schemas → their sequences (name, numpy dtype), in order."""
-BLOCK_OF = {SAMPLE_BLOCK_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
+BLOCK_FIELDS = {SAMPLE_BLOCK2_SCHEMA: SAMPLE_BLOCK2_FIELDS, SAMPLE_BLOCK_SCHEMA: SAMPLE_BLOCK_FIELDS,
+                TRUTH_BLOCK_SCHEMA: TRUTH_BLOCK_FIELDS}
+"""Block schemas → their fields (name, numpy dtype), in order. imucal writes revision 2 of the
+sample block and reads both (docs/session-format.md, "The block layout")."""
+BLOCK_OF = {SAMPLE_BLOCK2_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
+            SAMPLE_BLOCK_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
             TRUTH_BLOCK_SCHEMA: (TRUTH_BLOCK_TOPIC, TRUTH_TOPIC)}
 """Block schema → (its topic, the topic of the per-sample layout it stands for)."""
 
@@ -264,14 +290,21 @@ BLOCK_OF = {SAMPLE_BLOCK_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
 @functools.lru_cache(maxsize=4096)
 def block_layout(fields: tuple[tuple[str, str], ...], n: int
                  ) -> tuple[tuple[tuple[str, int, int, np.dtype], ...], int]:
-    """Where a block message of ``n`` samples keeps each sequence: ([(name, offset of its u32
+    """Where a block message of ``n`` samples keeps each field: ([(name, offset of its u32
     length, offset of its first element, dtype)], payload size), offsets counted from the
     payload's start (the 4-byte CDR encapsulation header). CDR (XCDR1) aligns a sequence's
-    length to 4 and its elements to their size, both counted from the end of that header."""
+    length to 4 and its elements to their size, both counted from the end of that header. A
+    scalar (a dtype without a byte-order mark, little-endian like the rest) has no length:
+    its length offset is -1 and it holds one element."""
     out = []
     pos = 0  # from the end of the encapsulation header
     for name, dt in fields:
-        dtype = np.dtype(dt)
+        dtype = np.dtype(dt).newbyteorder("<")
+        if dt[0] not in "<>|=":  # a scalar
+            pos += -pos % dtype.itemsize
+            out.append((name, -1, 4 + pos, dtype))
+            pos += dtype.itemsize
+            continue
         pos += -pos % 4
         length_at = pos
         pos += 4
@@ -286,7 +319,7 @@ def block_samples(fields: tuple[tuple[str, str], ...], payload_size: int) -> int
     """The number of samples of a block message whose payload has ``payload_size`` bytes
     (None when no number gives that size): the size grows by a fixed amount per sample, give or
     take the padding, so it names its count."""
-    per = sum(np.dtype(dt).itemsize for _n, dt in fields)
+    per = sum(np.dtype(dt).itemsize for _n, dt in fields if dt[0] in "<>|=")
     base = block_layout(fields, 0)[1]
     guess = (payload_size - base) // per
     for n in (guess, guess - 1, guess + 1):
@@ -298,11 +331,14 @@ def block_samples(fields: tuple[tuple[str, str], ...], payload_size: int) -> int
 def encode_block(fields: tuple[tuple[str, str], ...], columns: dict[str, np.ndarray]) -> bytes:
     """The CDR payload (with its encapsulation header) of one block message holding
     ``columns`` (name → 1-D array, every one of the same length)."""
-    n = len(columns[fields[0][0]])
+    n = len(columns[next(name for name, dt in fields if dt[0] in "<>|=")])
     layout, size = block_layout(fields, n)
     buf = np.zeros(size, np.uint8)
     buf[:4].view("<u4")[0] = CDR_LE_HEADER
     for name, length_at, at, dtype in layout:
+        if length_at < 0:
+            buf[at : at + dtype.itemsize].view(dtype)[0] = columns[name]
+            continue
         buf[length_at : length_at + 4].view("<u4")[0] = n
         buf[at : at + n * dtype.itemsize].view(dtype)[:] = columns[name]
     return buf.tobytes()
@@ -314,13 +350,26 @@ def decode_block(fields: tuple[tuple[str, str], ...], payload) -> dict[str, np.n
     as long as the first, the size exactly theirs."""
     if len(payload) < 8:
         return None
-    encap, n = struct.unpack_from("<II", payload, 0)
+    first = _first_length_at(fields)
+    if len(payload) < first + 4:
+        return None
+    (encap,), (n,) = struct.unpack_from("<I", payload, 0), struct.unpack_from("<I", payload, first)
     layout, size = block_layout(fields, n)
     if encap != CDR_LE_HEADER or size != len(payload):
         return None
     out = {}
     for name, length_at, at, dtype in layout:
+        if length_at < 0:
+            out[name] = np.frombuffer(payload, dtype, 1, at)
+            continue
         if struct.unpack_from("<I", payload, length_at)[0] != n:
             return None
         out[name] = np.frombuffer(payload, dtype, n, at)
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _first_length_at(fields: tuple[tuple[str, str], ...]) -> int:
+    """Where a block message's first sequence keeps its length (its sample count)."""
+    return next(length_at for _n, length_at, _a, _d in block_layout(fields, 0)[0]
+                if length_at >= 0)

@@ -66,15 +66,34 @@ LAYOUTS = ("samples", "blocks")
 one message per chunk holding each field as an array (``blocks``: /imu/raw_block,
 /imucal/truth_block); docs/session-format.md, "The block layout"."""
 DEFAULT_LAYOUT = "blocks"
-BLOCK_COMPRESSION = "zstd"
-"""The block layout's codec: its columns compress to about half the decoded arrays with zstd
-(bench/bench_store.py; docs/session-format.md, "Size")."""
+BLOCK_COMPRESSION = "lz4"
+"""The block layout's codec: LZ4 decodes at about 3 GB/s where zstd decodes at 0.9, for a file of
+0.68x the decoded arrays on bench/bench_store.py's static session (0.72–0.76x on moving and
+100–200 Hz data, where zstd-1 keeps 0.62–0.66x): docs/session-format.md, "The block layout"."""
 
 _SAMPLE_COLUMNS = np.dtype([("device_time_us", "<u8"), ("log_time", "<u8"), ("counter", "<u4"),
                             ("raw", "<i2", (7,))])
 """A block's samples while they wait for their chunk (one row per sample)."""
 _TRUTH_COLUMNS = np.dtype([("q", "<f8", (4,)), ("omega", "<f8", (3,)), ("counter", "<u4"),
                            ("log_time", "<u8")])
+
+
+SAMPLE_BLOCK_REVISION = 2
+"""The sample block the writer writes: 2 (``Mpu6050RawBlock2``, times as a base plus uint32
+offsets); 1 (``Mpu6050RawBlock``, whole uint64 times) only for the tests that keep the reader
+reading the files written before (docs/session-format.md, "The block layout")."""
+
+
+def _block_length(rows: np.ndarray) -> int:
+    """How many of ``rows`` (samples waiting, at least one) one revision-2 block holds: up to
+    the first sample whose device time or log time is before the first sample's, or more than
+    :data:`~imucal.session.schema.OFFSET_LIMIT` (µs, ns) after it (docs/session-format.md,
+    "The block layout")."""
+    bad = np.zeros(len(rows), bool)
+    for name in ("device_time_us", "log_time"):
+        t = rows[name]
+        bad |= (t < t[0]) | (t - t[0] > ss.OFFSET_LIMIT)
+    return int(np.argmax(bad)) if bad.any() else len(rows)
 
 
 def _rows(dtype: np.dtype, s: slice, **fields: np.ndarray) -> np.ndarray:
@@ -96,7 +115,7 @@ class SessionWriter:
     ``layout`` is "blocks" (the default: one message per chunk, each field an array, a file
     about half the decoded arrays) or "samples" (one message per sample, as sessions were
     written before); docs/session-format.md. ``compression`` is "lz4", "zstd" or "" (none); by
-    default zstd for blocks (:data:`BLOCK_COMPRESSION`) and lz4 for the per-sample layout.
+    default lz4 for both layouts (:data:`BLOCK_COMPRESSION`, :data:`DEFAULT_COMPRESSION`).
     ``chunk_samples`` bounds a chunk; by default (:func:`chunk_samples_for`) a per-sample LZ4
     chunk holds 16384 samples of 64 KB blocks that each carry a checksum, so damage costs a
     block (about 1070 samples), and other chunks about a second at the configuration's
@@ -156,7 +175,10 @@ class SessionWriter:
         self._pose_times: list[int] = []
         self._closed = False
 
-        sample = ((ss.SAMPLE_BLOCK_SCHEMA, ss.SAMPLE_BLOCK_MSGDEF, ss.SAMPLE_BLOCK_TOPIC)
+        self._revision = SAMPLE_BLOCK_REVISION
+        sample = (((ss.SAMPLE_BLOCK2_SCHEMA, ss.SAMPLE_BLOCK2_MSGDEF, ss.SAMPLE_BLOCK_TOPIC)
+                   if self._revision == 2 else
+                   (ss.SAMPLE_BLOCK_SCHEMA, ss.SAMPLE_BLOCK_MSGDEF, ss.SAMPLE_BLOCK_TOPIC))
                   if self.blocks else (ss.SAMPLE_SCHEMA, ss.SAMPLE_MSGDEF, ss.SAMPLE_TOPIC))
         truth = ((ss.TRUTH_BLOCK_SCHEMA, ss.TRUTH_BLOCK_MSGDEF, ss.TRUTH_BLOCK_TOPIC)
                  if self.blocks else (ss.TRUTH_SCHEMA, ss.TRUTH_MSGDEF, ss.TRUTH_TOPIC))
@@ -382,6 +404,21 @@ class SessionWriter:
         rec = pending[0] if len(pending) == 1 else np.concatenate(pending)
         pending.clear()
         n = len(rec)
+        if rec.dtype == _SAMPLE_COLUMNS and self._revision == 2:
+            # blocks end where a time offset would not fit
+            i = 0
+            while i < n:
+                part = rec[i : i + self.chunk_samples]
+                k = _block_length(part)
+                if k == len(part) < self.chunk_samples and not force:
+                    break  # the block may go on: wait for more samples
+                self._write_block(channel, part[:k])
+                i += k
+            rest = rec[i:]
+            self._pending_n[channel] = len(rest)
+            if len(rest):
+                pending.append(rest)
+            return
         full = n - n % self.chunk_samples if not force else n
         for i in range(0, full, self.chunk_samples):
             part = rec[i : i + self.chunk_samples]
@@ -399,10 +436,18 @@ class SessionWriter:
     def _write_block(self, channel: int, rows: np.ndarray) -> None:
         """One block message of ``rows`` (one per sample) in a chunk of its own; its log time
         is its first sample's, its sequence number its first sample's index on the channel."""
-        if rows.dtype == _SAMPLE_COLUMNS:
+        if rows.dtype == _SAMPLE_COLUMNS and self._revision == 1:
             fields = ss.SAMPLE_BLOCK_FIELDS
             columns = {"device_time_us": rows["device_time_us"], "log_time_ns": rows["log_time"],
                        "counter": rows["counter"]}
+            raw = rows["raw"]
+            columns.update({name: raw[:, j] for j, name in enumerate(ss.RAW_COLUMNS)})
+        elif rows.dtype == _SAMPLE_COLUMNS:
+            fields = ss.SAMPLE_BLOCK2_FIELDS
+            dev, log = rows["device_time_us"], rows["log_time"]
+            columns = {"device_time_base_us": dev[0], "log_time_base_ns": log[0],
+                       "device_time_offset_us": dev - dev[0],
+                       "log_time_offset_ns": log - log[0], "counter": rows["counter"]}
             raw = rows["raw"]
             columns.update({name: raw[:, j] for j, name in enumerate(ss.RAW_COLUMNS)})
         else:
