@@ -157,11 +157,15 @@ class Session:
 
 
 def unwrap_counter(counter: np.ndarray) -> np.ndarray:
-    """uint32 device counter → int64, continuing across rollovers (steps taken modulo 2³²)."""
+    """uint32 device counter → int64, continuing across rollovers: each step is taken modulo
+    2³² into [−2³¹, 2³¹), so a real rollover (from near 2³²−1 to near 0) steps forward and a
+    counter that steps back by less than half the range (chunks out of order, finding R6-1)
+    steps back — it is never read as a rollover and ~2³² dropped samples."""
     c = np.asarray(counter, dtype=np.int64)
     if c.size == 0:
         return c
-    steps = np.diff(c) % (1 << 32)
+    half = 1 << 31
+    steps = (np.diff(c) + half) % (1 << 32) - half
     out = np.empty_like(c)
     out[0] = c[0]
     np.cumsum(steps, out=out[1:])

@@ -33,7 +33,7 @@ from imucal.errors import ImucalError, ImucalWarning
 from imucal.session import integrity
 from imucal.session import records as mr
 from imucal.session import schema as ss
-from imucal.session.model import Pose, SensorConfig, Session, Truth
+from imucal.session.model import Pose, SensorConfig, Session, Truth, unwrap_counter
 
 FieldSpec = dict[str, tuple[str, tuple[int, ...]]]
 """A fixed-size channel's fields: name → (numpy dtype string, per-record shape)."""
@@ -1645,6 +1645,12 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         t = r.sink_of(truth_ids[0]).result()
         if len(t["counter"]):
             truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"])
+    s, order_note = _in_counter_order(s, "samples")
+    if truth is not None:
+        t, truth_note = _in_counter_order({"counter": truth.counter, "q": truth.q,
+                                           "omega": truth.omega}, "ground-truth rows")
+        truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"])
+        order_note = "; ".join(n for n in (order_note, truth_note) if n)
     truth_params = _truth_params(r)
     config = _config(r, path)
     metadata = dict(r.metadata)
@@ -1678,8 +1684,9 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         metadata=metadata,
         channels=channels,
         path=path,
-        truncated=r.truncated,
-        truncation=r.problem if r.truncated else "",
+        truncated=r.truncated or bool(order_note),
+        truncation="; ".join(n for n in ((r.problem or "the file is truncated")
+                                         if r.truncated else "", order_note) if n),
         recovered_bytes=r.recovered if r.truncated else size,
         file_bytes=size,
         compression=",".join(sorted(r.compressions)),
@@ -1689,6 +1696,50 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         lost_messages=lost_messages,
         notes=r.notes,
     )
+
+
+def _in_counter_order(cols: dict[str, np.ndarray], what: str
+                      ) -> tuple[dict[str, np.ndarray], str]:
+    """The rows of ``cols`` (a channel's fields, ``counter`` among them) in device-counter
+    order, and what was wrong ("" when the counter only steps forward, the rows then returned
+    as they are). A counter that steps back or repeats is damage (chunks swapped or written
+    twice by a copy tool, a ``cat``-joined file; finding R6-1): the rows are put back in order
+    by a stable sort on the unwrapped counter (:func:`unwrap_counter`: a step back is not a
+    2³² rollover), a row that repeats another exactly (same counter, same values) is dropped,
+    and rows that share a counter but differ are all dropped — which one is the sample cannot
+    be told, and the rest of the recording is sound, so the counter's gap counts them as
+    dropped rather than the whole file being refused (docs/session-format.md)."""
+    u = unwrap_counter(cols["counter"])
+    if u.size < 2 or bool(np.all(np.diff(u) > 0)):
+        return cols, ""
+    order = np.argsort(u, kind="stable")
+    cols = {k: v[order] for k, v in cols.items()}
+    u = u[order]
+    same = np.r_[False, u[1:] == u[:-1]]
+    equal = same.copy()
+    for v in cols.values():
+        flat = v.reshape(len(v), -1)
+        equal[1:] &= np.all(flat[1:] == flat[:-1], axis=1)
+    keep = ~equal  # the first of each run of exact copies
+    u_kept = u[keep]
+    clash = np.zeros(u_kept.size, bool)
+    rep = u_kept[1:] == u_kept[:-1]
+    clash[1:] |= rep
+    clash[:-1] |= rep
+    idx = np.flatnonzero(keep)[~clash]
+    cols = {k: v[idx] for k, v in cols.items()}
+    came = order[idx]  # where each kept row was: those read in another order were moved
+    moved = int(np.count_nonzero(came != np.sort(came)))
+    parts = []
+    if moved:
+        parts.append(f"{moved:,} {what} out of counter order (put back in order)")
+    if int(equal.sum()):
+        parts.append(f"{int(equal.sum()):,} {what} repeated exactly (dropped)")
+    if int(clash.sum()):
+        parts.append(f"{int(clash.sum()):,} {what} sharing a counter with different values "
+                     "(all dropped: which is the sample cannot be told)")
+    return cols, ("its device counter steps back or repeats (chunks swapped or written "
+                  "twice): " + ", ".join(parts))
 
 
 def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]], counter: np.ndarray,
