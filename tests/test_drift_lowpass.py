@@ -66,13 +66,20 @@ def test_white_samples_show_no_lowpass_and_quantisation_is_passed_over():
     white = rng.standard_normal(200_000)
     r = _adev(white, 100.0)
     assert lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0]) is None
-    # a coarse quantiser (slope −1 at the first τ) in front of a filtered signal: the curve
-    # falls, then rises to the filter's peak, which is the one found
+    # quantisation noise (IEEE Std 952: the rate's quantisation is the difference of the
+    # angle's, slope −1 at the first τ) on a filtered signal: the curve falls, then rises to
+    # the filter's peak, which is the one found
     sos = signal.butter(2, 10 / 500, output="sos")
-    x = signal.sosfilt(sos, rng.standard_normal(400_000)) + rng.uniform(-0.5, 0.5, 400_000) * 0.4
+    x = (signal.sosfilt(sos, rng.standard_normal(400_001))[1:]
+         + np.diff(rng.uniform(-0.5, 0.5, 400_001)) * 0.4)
     r = _adev(x, 1000.0)
     assert r.adev[1, 0] < r.adev[0, 0]  # it does fall first
     assert 0.35 < lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0]) * 10 < 0.65
+    # white noise (slope −½) in front of the same filtered signal — a Gauss-Markov bias's
+    # hump under white samples (findings R6-3): the curve is white from its first τ, no filter
+    x = signal.sosfilt(sos, rng.standard_normal(400_000)) + rng.uniform(-0.5, 0.5, 400_000) * 0.4
+    r = _adev(x, 1000.0)
+    assert lowpass_peak(r.tau, r.adev[:, 0], r.edf[:, 0]) is None
 
 
 @pytest.mark.parametrize("ratio", [2.66, 4])
@@ -267,3 +274,49 @@ def test_dlpf_given_for_a_csv_sets_the_motion_warnings_noise_floor(pairs):
     moved = [w for w in drift(wobbly, DriftSettings(dlpf_cfg=6)).warnings
              if "the sensor moved" in w]
     assert moved and "t = 5" in moved[0], moved
+
+
+def _white_plus_gauss_markov(rate: float, duration_s: float, white: float, corr_s: float,
+                             sigma: float, seed: int):
+    """ImuData of white noise of density `white` (both sensors, no low-pass) plus a first-order
+    Gauss-Markov bias of σ `sigma` and correlation time `corr_s` on every axis."""
+    from imucal.io.imu_data import ImuData
+
+    rng = np.random.default_rng(seed)
+    n = int(rate * duration_s)
+    a = math.exp(-1 / (rate * corr_s))
+
+    def sensor(base: list[float]) -> np.ndarray:
+        gm = signal.lfilter([1], [1, -a], rng.standard_normal((n, 3)) * sigma
+                            * math.sqrt(1 - a * a), axis=0)
+        return np.ascontiguousarray(rng.standard_normal((n, 3)) * white * math.sqrt(rate)
+                                    + gm + np.array(base))
+
+    return ImuData(t=np.arange(n) / rate, accel=sensor([0, 0, 9.80665]),
+                   gyro=sensor([0.01, -0.02, 0.005]), temp=None, rate_hz=rate, source="csv",
+                   name="gm")
+
+
+@pytest.mark.parametrize(("corr_s", "sigma"), [(0.5, 2e-3), (0.2, 1e-3)])
+def test_a_bias_hump_over_white_samples_is_not_a_lowpass(corr_s, sigma):
+    """Findings R6-3: samples white at their own spacing (no filter) with a Gauss-Markov bias
+    whose hump peaks under 1 s (1.89 correlation times). The hump was taken for the low-pass,
+    the fit started past it and the gyro's noise density came out 6–26× the truth; the curve
+    falls as τ^−½ from its first τ, so the fit starts there and N is the truth's."""
+    truth = 8.73e-5
+    gyro = drift(_white_plus_gauss_markov(1000.0, 60.0, truth, corr_s, sigma, 1)).sensors["gyro"]
+    assert gyro.fit_start.source == "white"
+    for n in gyro.term("white"):
+        assert n is not None and abs(n / truth - 1) < 0.1, n
+
+
+def test_a_fit_started_past_a_late_peak_is_warned():
+    """A curve that rises from its first τ to a peak past the slowest DLPF's (0.1 s) — here a
+    Gauss-Markov bias with no white noise under it — may be a bias process: the start past it
+    is used but warned."""
+    res = drift(_white_plus_gauss_markov(200.0, 60.0, 1e-9, 0.2, 1e-3, 2))
+    gyro = res.sensors["gyro"]
+    assert gyro.fit_start.source == "adev_peak" and gyro.fit_start.adev_peak_s > 0.1
+    hump = [w for w in res.warnings if "a bias process, not the low-pass?" in w]
+    assert len(hump) == 2 and "\n" not in hump[0]
+    assert "gyro's Allan curve peaks at" in " ".join(hump), hump

@@ -200,6 +200,14 @@ start the known-DLPF path uses; a first-order low-pass (correlation time T) peak
 deficit below the white line is under 3·T/τ."""
 
 
+QUANTISATION_SLOPE = -0.75
+"""A fall before the low-pass rise is quantisation when the curve's first step is at least this
+steep: quantisation noise falls as τ^−1, white noise as τ^−½ (this is midway)."""
+LOWPASS_HUMP_S = 0.1
+"""A low-pass peak beyond this is suspect: the slowest DLPF of the MPU-6050 (5 Hz) peaks at
+0.5/5 Hz = 0.1 s; a later peak is more likely a bias process (a Gauss-Markov bias's hump)."""
+
+
 def lowpass_peak(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray) -> float | None:
     """τ (s) of the Allan deviation's low-pass peak, or None when the curve shows none.
 
@@ -213,10 +221,15 @@ def lowpass_peak(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray) -> float | 
     long τ have a few degrees of freedom and wobble; a filter's peak, at short τ, has
     thousands. (The start's own interval is not used: the degrees of freedom of a rising
     stretch are a random walk's, about one at one sample.) A fall first —
-    quantisation — and then a rise is passed over to the rise; a curve still rising at the last
-    τ searched gives that τ. A curve that falls from its first τ (samples white at their own
-    spacing: a filter near or above the Nyquist frequency, or averaging decimation) gives
-    None."""
+    quantisation, its first step at least as steep as ``QUANTISATION_SLOPE`` — or a flatter
+    one, and then a rise is passed over to the rise; a curve still rising at the last τ
+    searched gives that τ. A curve whose first step falls as white noise does (slope between
+    ``QUANTISATION_SLOPE`` and ``WHITE_SLOPE``, ≈ −½: samples white at their own spacing — a
+    filter near or above the Nyquist frequency, or averaging decimation) gives None, also when
+    it rises later: that hump is a bias process (a Gauss-Markov bias peaks at
+    1.89 correlation times), not a filter, which shapes the shortest τ (findings R6-3: a white
+    1 kHz CSV with a 0.5 s Gauss-Markov bias had its fit started past the hump, at 1.9 s, and a
+    noise density 18–26× the truth)."""
     from imucal.algo.allan import confidence_interval
 
     tau = np.asarray(tau, float)
@@ -227,6 +240,8 @@ def lowpass_peak(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray) -> float | 
         return None
     lo = confidence_interval(a, nu, 0.95)[0]
     up = np.diff(a) > 0
+    if QUANTISATION_SLOPE < math.log(a[1] / a[0]) / math.log(t[1] / t[0]) <= WHITE_SLOPE:
+        return None  # white from its first τ (slope ≈ −½): no filter shapes it
     k = 0
     while k < len(up):
         if not up[k]:

@@ -13,6 +13,7 @@ from imucal._numba import plain_below
 from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_window_means, column_mean_std
 from imucal.algo.noise_model import (
+    LOWPASS_HUMP_S,
     LOWPASS_PEAK_FACTOR,
     LOWPASS_SEARCH_MAX_S,
     WHITE_SLOPE,
@@ -440,6 +441,12 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
         inside = _given_start_inside_the_filter(name, start)
         if inside:
             warnings.append(inside)
+        if start.source == "adev_peak" and start.adev_peak_s is not None \
+                and start.adev_peak_s > LOWPASS_HUMP_S:
+            sensor = "accelerometer" if name == "accel" else name
+            warnings.append(f"the {sensor}'s Allan curve peaks at {_ms(start.adev_peak_s)}, "
+                            f"and its noise fit starts at {_ms(start.tau_min_s)}: a bias "
+                            "process, not the low-pass? pass --dlpf/--bandwidth-hz")
         st, sv = _decimate(t_w, est, settings.max_series_points)
         stemp = None if temp_w is None else _decimate(t_w, temp_w[:, None],
                                                       settings.max_series_points)[1][:, 0]
