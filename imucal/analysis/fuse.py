@@ -537,12 +537,13 @@ def _realigned_pieces(data: ImuData, bias: np.ndarray | None) -> list[slice]:
     quaternion 4.4° → 15.1°)."""
     pieces = merge_short_pieces(gap_pieces(data.t, step_cap(data.rate_hz)),
                                 SMOOTH_PIECE_MIN_ROWS)  # (a few samples: stepped over)
-    if len(pieces) == 1 or bias is None:
+    if len(pieces) == 1:
         return [slice(0, data.n)]
     with plain_below(PLAIN_ROWS):
-        shows = accelerometer_shows_rotation(data.gyro, data.accel, data.t, data.rate_hz, bias,
-                                             pieces)
-    return pieces if shows else [slice(0, data.n)]
+        shows = accelerometer_shows_rotation(data.gyro, data.accel, data.t, data.rate_hz,
+                                             np.zeros(3) if bias is None else bias, pieces)
+    # it cannot tell (no gap-free window: a lossy link): re-aligned after each gap
+    return pieces if shows or shows is None else [slice(0, data.n)]
 
 
 def _pieces_note(count: int, fs: float) -> str:
@@ -779,11 +780,13 @@ def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
     return [slice(a, z) for a, z in zip(edges[:-1], edges[1:], strict=True) if z > a]
 
 
-SMOOTH_PIECE_MIN_ROWS = 10
+SMOOTH_PIECE_MIN_ROWS = 3
 """A piece between two gaps with fewer samples than this is too short to smooth alone: its
 smoother has no data for its covariance (NaN σ, carried into the next piece's prior: session
 6, T6-18, an internal error on PX4's sample_log_small, whose first sample is followed by a
-161 ms gap) and would learn nothing a bias or a tilt needs from so few samples."""
+161 ms gap). Three, not more: a lossy link keeping 3 samples of every 20 is 3-sample pieces,
+and merged (at 10) into one it stepped over every gap: the smoother 5.06° → 65.3° on such a
+flight; smoothed apart, each re-aligned and handed its bias, 5.06° again."""
 
 
 def merge_short_pieces(pieces: list[slice], min_rows: int) -> list[slice]:

@@ -208,14 +208,19 @@ def gyro_scale_fit(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: 
 
 def accelerometer_shows_rotation(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray,
                                  rate_hz: float, bias: np.ndarray, pieces: list[slice],
-                                 settings: GyroScaleSettings = DEFAULT_GYRO_SCALE) -> bool:
+                                 settings: GyroScaleSettings = DEFAULT_GYRO_SCALE
+                                 ) -> bool | None:
     """Whether the accelerometer shows the tilts the gyro makes: its window means in frame I
     of the gyro less ``bias`` hold still (:func:`tilt_misfit_deg` at scale 1) at least
     ``settings.shown_ratio`` times better than in the sensor's own frame (scale 0). A
     multirotor's does not (in flight it reads its thrust along the body's z: 5° in either
-    frame on the simulated drones, against 3–7° and 30–40° on the simulated flights)."""
+    frame on the simulated drones, against 3–7° and 30–40° on the simulated flights). None
+    when it cannot tell: fewer than ``settings.min_windows`` windows in the pieces (a lossy
+    link keeping 3 samples of every 20 has no gap-free window at all)."""
     one, pairs = tilt_misfit_deg(gyro, accel, t, rate_hz, bias, 1.0, pieces, settings)
-    if pairs < settings.min_windows or not math.isfinite(one):
+    if pairs < settings.min_windows:
+        return None
+    if not math.isfinite(one):
         return False
     still, _ = tilt_misfit_deg(gyro, accel, t, rate_hz, bias, 0.0, pieces, settings)
     return still >= settings.shown_ratio * one
