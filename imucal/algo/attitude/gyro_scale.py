@@ -20,6 +20,7 @@ import math
 import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -102,16 +103,32 @@ def integrated_blocks(rate: np.ndarray, t: np.ndarray, block: int = SCAN_BLOCK
         yield s, e, q
 
 
-def _integrate(rate: np.ndarray, t: np.ndarray) -> Iterable[tuple[int, int, np.ndarray]]:
+class _ScaledRate:
+    """``scale · (gyro − bias)`` (rad/s) computed a block at a time, where the integrators slice
+    it (``rate[s:e]``): the same numbers as the whole product, element by element, without its
+    two N×3 temporaries (48 B per sample, which put fuse over issue 19 item 5's 3× the decoded
+    arrays)."""
+
+    def __init__(self, gyro: np.ndarray, bias: np.ndarray, scale: float) -> None:
+        self.gyro, self.bias, self.scale = gyro, bias, scale
+
+    def __len__(self) -> int:
+        return len(self.gyro)
+
+    def __getitem__(self, rows: slice) -> np.ndarray:
+        return self.scale * (self.gyro[rows] - self.bias)
+
+
+def _integrate(rate: _ScaledRate, t: np.ndarray) -> Iterable[tuple[int, int, np.ndarray]]:
     """:func:`integrated_blocks`, or the compiled strapdown's blocks when numba is loaded
     already (another kernel ran) or the piece is longer than :data:`SCAN_ROWS`: the scan's
     log₂ passes cost more than the compiled loop, but less than loading numba (≈ 0.5–1 s,
-    imucal/_numba.py) for a short log."""
+    imucal/_numba.py) for a short log. Both only slice ``rate`` a block at a time."""
     if "numba" in sys.modules or len(t) > SCAN_ROWS:
         from imucal.algo.attitude.gyro_integration import strapdown_blocks
 
-        return strapdown_blocks(rate, t, np.array([1.0, 0.0, 0.0, 0.0]))
-    return integrated_blocks(rate, t)
+        return strapdown_blocks(cast(np.ndarray, rate), t, np.array([1.0, 0.0, 0.0, 0.0]))
+    return integrated_blocks(cast(np.ndarray, rate), t)
 
 
 def _window_means(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, bias: np.ndarray,
@@ -125,11 +142,13 @@ def _window_means(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, bias: np.n
         if m < 2:
             continue
         g, a, tp = gyro[p][:m * w], accel[p][:m * w], t[p][:m * w]
-        if scale == 0.0:
-            rotated: Iterable[tuple[int, int, np.ndarray]] = [(0, m * w, a)]
+        if scale == 0.0:  # blocks of whole windows: each window's sum as from all at once
+            step = w * max(1, SCAN_BLOCK // w)
+            rotated: Iterable[tuple[int, int, np.ndarray]] = (
+                (s, min(m * w, s + step), a[s:s + step]) for s in range(0, m * w, step))
         else:
             rotated = ((s, e, quat.rotate(q, a[s:e])) for s, e, q
-                       in _integrate(scale * (g - bias), tp))
+                       in _integrate(_ScaledRate(g, bias, scale), tp))
         sums = np.zeros((m, 3))
         for s, e, ai in rotated:
             idx = np.arange(s, e) // w

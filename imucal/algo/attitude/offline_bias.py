@@ -255,9 +255,21 @@ def bias_trajectory(t: np.ndarray, gyro: np.ndarray, rest: np.ndarray,
     return np.stack([np.interp(t, tca, bsa[:, c]) for c in range(3)], axis=1)
 
 
+STEADY_BLOCK = 1 << 16
+"""Rows :func:`_steady_over` compares with the mean at a time: a rest of an hour's static
+recording (:func:`first_rest` ``strict`` over all of it, the gyro-range check) took 32 B per
+sample of temporaries at once, which put fuse over issue 19 item 5's 3× the decoded arrays;
+the same numbers, row by row."""
+
+
 def _steady_over(x: np.ndarray, thr: float) -> bool:
     """Every row of ``x`` within ``thr`` (its norm) of the rows' mean."""
-    return bool(np.einsum("ij,ij->i", d := x - x.mean(axis=0), d).max(initial=0.0) < thr * thr)
+    mean, limit = x.mean(axis=0), thr * thr
+    for s in range(0, len(x), STEADY_BLOCK):
+        d = x[s:s + STEADY_BLOCK] - mean
+        if not np.einsum("ij,ij->i", d, d).max(initial=0.0) < limit:
+            return False
+    return True
 
 
 ONE_RATE_DPS = 0.03
@@ -381,7 +393,8 @@ def first_rest(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: floa
         return None
     n = search_rows(len(t), rate_hz, search_s)
     rest = rest_mask(gyro[:n], accel[:n], rate_hz)
-    d = np.diff(np.concatenate([[0], rest.astype(np.int8), [0]]))
+    z = np.zeros(1, np.int8)  # int8 throughout: [0] would make it 16 B per sample of int64
+    d = np.diff(np.concatenate([z, rest.astype(np.int8), z]))
     starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
     m = max(2, int(math.ceil(min_s * rate_hz)) + 1)  # t[b - 1] − t[a] ≥ min_s at a regular rate
     for a, b in zip(starts, ends, strict=True):
