@@ -382,3 +382,48 @@ def test_a_fast_hand_held_rotation_is_no_coordinated_turn():
     assert any("pieces" in n for n in r.notes)
     got = inclination_rmse_deg(r.q[ok[keep]], q_true[keep][ok[keep]])
     assert got < 1.05 * whole, (got, whole)
+
+
+def keep_rows(data: ImuData, keep: np.ndarray) -> ImuData:
+    """``data`` with only the rows where ``keep`` (a lossy link)."""
+    def cut(x):
+        return None if x is None else x[keep]
+    return dataclasses.replace(data, t=data.t[keep], accel=data.accel[keep],
+                               gyro=data.gyro[keep], temp=cut(data.temp),
+                               truth_q=cut(data.truth_q), truth_omega=cut(data.truth_omega),
+                               saturated=cut(data.saturated))
+
+
+# inclination RMSE (deg) against the truth before fuse ran in pieces (the whole recording,
+# the gaps stepped over), measured on the sample flight thinned as in each test
+LOSSY_BEFORE_DEG = {"quaternion": 61.13, "vqf": 30.47, "vqf-offline": 29.47, "smoother": 5.06}
+EVERY_SECOND_BEFORE_DEG = {"quaternion": 2.52, "vqf-offline": 2.65, "smoother": 7.05}
+
+
+@pytest.mark.parametrize("method", ["quaternion", "vqf", "vqf-offline", "smoother"])
+def test_a_lossy_link_keeping_3_samples_of_20(flight, method):
+    """Tester's g_many: the sample flight with 3 samples of every 20 kept (3-sample pieces,
+    no rest left). Merged into one piece stepping over every gap the smoother gave 65°, and
+    the quaternion filter and VQF, not re-aligned, 61/46/16°; re-aligned after each gap,
+    4.9–5.1°: no worse than 10 % over before, and within 6° of the truth for every method."""
+    i = np.arange(flight.n)
+    lossy = keep_rows(flight, (i + 1) % 20 < 3)
+    assert lossy.truth_q is not None
+    got = rmse(fuse(lossy, fuse_settings(method)), lossy.truth_q)
+    assert got < min(1.1 * LOSSY_BEFORE_DEG[method], 6.0), got
+
+
+@pytest.mark.parametrize("method", ["quaternion", "vqf-offline", "smoother"])
+def test_a_dropout_every_second_after_a_still_start(flight, method):
+    """Tester2 R6-4: 12 samples lost every 200 (1 s): no piece is 1 s long, so none has a
+    rest, and the smoother's bias stayed at its prior (0 ± 0.5 deg/s against the board's ≈ 15)
+    however the recording starts still: its still start's bias is now removed first."""
+    i = np.arange(flight.n)
+    holed = keep_rows(flight, i % 200 >= 12)
+    assert holed.truth_q is not None
+    r = fuse(holed, fuse_settings(method))
+    got = rmse(r, holed.truth_q)
+    assert got < 1.1 * EVERY_SECOND_BEFORE_DEG[method], got
+    if method == "smoother":  # the bias learnt, within 1 deg/s of the gap-free smoother's
+        whole = fuse(flight, fuse_settings(method))
+        assert np.allclose(np.degrees(r.bias[-1]), np.degrees(whole.bias[-1]), atol=1.0)

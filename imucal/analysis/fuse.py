@@ -481,10 +481,16 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     rest_sigma = np.zeros(3)
     b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
     settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
+    pieces = merge_short_pieces(gap_pieces(t, step_cap(fs)), SMOOTH_PIECE_MIN_ROWS)
+    if (b_rest is None and b_first is not None and len(pieces) > 1
+            and still_start(g[pieces[0]], a[pieces[0]], fs, 1.0) is None):
+        # the recording starts still but its first piece is too short to (a dropout every
+        # second): no piece would learn the bias, each starting from the prior (0 ± 0.5
+        # deg/s against 18 on simulated flight seed 3), so the first rest's is removed
+        b_rest = b_first
     g_in = g if b_rest is None else g - b_rest
-    pieces = _turn_merged_pieces(
-        merge_short_pieces(gap_pieces(t, step_cap(fs)), SMOOTH_PIECE_MIN_ROWS), g_in, a, t,
-        s.tau_s, g_rest, settings.bias, b_first if b_rest is None else None)
+    pieces = _turn_merged_pieces(pieces, g_in, a, t, s.tau_s, g_rest, settings.bias,
+                                 b_first if b_rest is None else None)
     if len(pieces) == 1:  # the bias at bias_rows only (48 B per sample; issue 19 item 5)
         q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp,
                               bias_rows=bias_rows)
@@ -542,8 +548,11 @@ def _realigned_pieces(data: ImuData, bias: np.ndarray | None) -> list[slice]:
     with plain_below(PLAIN_ROWS):
         shows = accelerometer_shows_rotation(data.gyro, data.accel, data.t, data.rate_hz,
                                              np.zeros(3) if bias is None else bias, pieces)
-    # it cannot tell (no gap-free window: a lossy link): re-aligned after each gap
-    return pieces if shows or shows is None else [slice(0, data.n)]
+    # it cannot tell (no gap-free window: a lossy link): with a rest's bias the gyro carries
+    # the state over the gaps (a dropout each second after a still start: 2.2° stepping over,
+    # 4.9° re-aligned); without one, re-aligned after each gap (3 samples of every 20 kept,
+    # no rest: 4.9° against 61°)
+    return pieces if shows or (shows is None and bias is None) else [slice(0, data.n)]
 
 
 def _pieces_note(count: int, fs: float) -> str:
