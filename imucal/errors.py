@@ -43,3 +43,19 @@ def is_closed_pipe(exc: BaseException) -> bool:
 NOTHING_HALF_WRITTEN = ("no output is left half-written: each one is renamed into place only "
                         "when complete")
 """What every command keeps when interrupted, unless it says more (imucal.io.output)."""
+
+
+def reissue_developer_warnings(caught: list) -> list:
+    """The warnings of a ``catch_warnings(record=True)`` block that are the user's business;
+    a ResourceWarning among them (the garbage collector finding a file some code left open —
+    a developer's diagnostic, ignored by default outside tests) is issued again, to Python's
+    own filters and handler, never worded as the input's warning."""
+    import warnings
+
+    kept = []
+    for w in caught:
+        if issubclass(w.category, ResourceWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+        else:
+            kept.append(w)
+    return kept

@@ -243,7 +243,9 @@ def load_reference(data: ImuData, reference: Path | None):
     with warnings.catch_warnings(record=True) as caught:  # a reference cut short: its last
         warnings.simplefilter("always")                   # row dropped, said once, in --json too
         t_ref, q_ref = read_reference_csv(reference)
-    for w in caught:
+    from imucal.errors import reissue_developer_warnings
+
+    for w in reissue_developer_warnings(caught):
         warn(str(w.message))
         data.load_warnings.append(str(w.message))
     clock: list[str] = []

@@ -170,7 +170,9 @@ def _read_session_checked(path: Path, truth: bool) -> tuple[Session, list[str]]:
         from dataclasses import replace
 
         session = replace(session, truth=None)
-    found = [str(w.message) for w in caught]
+    from imucal.errors import reissue_developer_warnings
+
+    found = [str(w.message) for w in reissue_developer_warnings(caught)]
     for doubt in (dead_sensor_doubt(session), config_doubt(session)):
         if doubt is not None:
             found.append(f"{path.name}: {doubt}")

@@ -537,6 +537,7 @@ def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
                           "copied; copy the .bin from the flight controller's SD card again")
     retyped: dict[str, str] = {}
     patched: bytearray | None = None
+    reader = None
     try:
         reader, text = _read_with(path, None)
         for _ in range(3):  # a damaged FMT type byte stops pymavlink at that type's records;
@@ -559,6 +560,9 @@ def read_dataflash(path: Path, sel: SourceSelection) -> LogImu:
                 reader.filehandle.close()
             reader, text = _read_with(path, bytes(patched))
     except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on damage
+        if reader is not None:  # a failure after the log was opened leaves no file open
+            with contextlib.suppress(Exception):
+                reader.filehandle.close()
         raise ImucalError(f"{name}: not a readable DataFlash log ({type(exc).__name__}: {exc})"
                           ) from None
     notes: list[str] = []
