@@ -789,13 +789,14 @@ def gap_pieces(t: np.ndarray, cap_s: float) -> list[slice]:
     return [slice(a, z) for a, z in zip(edges[:-1], edges[1:], strict=True) if z > a]
 
 
-SMOOTH_PIECE_MIN_ROWS = 3
+SMOOTH_PIECE_MIN_ROWS = 2
 """A piece between two gaps with fewer samples than this is too short to smooth alone: its
 smoother has no data for its covariance (NaN σ, carried into the next piece's prior: session
 6, T6-18, an internal error on PX4's sample_log_small, whose first sample is followed by a
-161 ms gap). Three, not more: a lossy link keeping 3 samples of every 20 is 3-sample pieces,
+161 ms gap). Two, not more: a lossy link keeping 3 samples of every 20 is 3-sample pieces,
 and merged (at 10) into one it stepped over every gap: the smoother 5.06° → 65.3° on such a
-flight; smoothed apart, each re-aligned and handed its bias, 5.06° again."""
+flight; smoothed apart, each re-aligned and handed its bias, 5.06° again. A 2-sample piece
+(σ infinite: it hands nothing on) before a 15 s gap merged stepped over it: 2.93° → 5.85°."""
 
 
 def merge_short_pieces(pieces: list[slice], min_rows: int) -> list[slice]:
