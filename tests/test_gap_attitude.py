@@ -112,14 +112,7 @@ SAMPLE_FLIGHT = Path(__file__).resolve().parents[1] / "sample_logs" / "flight.mc
 
 def without_rows(data: ImuData, a: int, z: int) -> ImuData:
     """``data`` with rows a … z−1 taken out (a dropout of z − a samples: a hole in t)."""
-    keep = np.r_[0:a, z:data.n]
-
-    def cut(x):
-        return None if x is None else x[keep]
-    return dataclasses.replace(data, t=data.t[keep], accel=data.accel[keep],
-                               gyro=data.gyro[keep], temp=cut(data.temp),
-                               truth_q=cut(data.truth_q), truth_omega=cut(data.truth_omega),
-                               saturated=cut(data.saturated))
+    return keep_rows(data, np.r_[0:a, z:data.n])
 
 
 @pytest.fixture(scope="module")
@@ -385,7 +378,7 @@ def test_a_fast_hand_held_rotation_is_no_coordinated_turn():
 
 
 def keep_rows(data: ImuData, keep: np.ndarray) -> ImuData:
-    """``data`` with only the rows where ``keep`` (a lossy link)."""
+    """``data`` with only the rows ``keep`` (a mask or row numbers: a lossy link, a dropout)."""
     def cut(x):
         return None if x is None else x[keep]
     return dataclasses.replace(data, t=data.t[keep], accel=data.accel[keep],
