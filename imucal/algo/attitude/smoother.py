@@ -555,22 +555,12 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
         u[a:z] = np.divide(a_i, np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9),
                            out=a_i)
     del a_i
-    m = u.mean(axis=0)
-    if not np.linalg.norm(m) > 0:
+    across = _across_vertical(u)
+    if across is None:
         return 0.0
-    m = m / np.linalg.norm(m)
-    e1 = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(m, e1)
-    # einsum, not BLAS (its threads stall on a loaded machine: 0.09–0.4 s per product at 1 M)
-    x = np.einsum("nj,kj->nk", u, np.stack([e1, e2]))
+    m, x = across
     del u
-    # the spectra only matter up to a few tens of ω_c (above it every term of the integrals
-    # falls as Ω⁻² or faster): taken at fs_d ≈ 100 f_c after an anti-alias low-pass
-    # (_decimate, its response at f_c 1 − 4·10⁻⁴; BROAD's 100 Hz: 13× fewer samples for
-    # Welch, its 60 s resolution kept)
-    r = max(1, min(int(rate_hz // (100.0 * math.sqrt(2.0) / (2.0 * math.pi * tau_s))),
-                   n // 256))
+    r = _decimation(rate_hz, tau_s, n)
     fs_d = rate_hz / r
     x = _decimate(x, r)
     seg = min(len(x), int(60.0 * fs_d))
@@ -588,18 +578,7 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
         w_h[a:z] = w_i
     _, pg = signal.welch(_decimate(w_h, r), fs=fs_d, nperseg=seg, axis=0)
     del w_h
-    w = 2.0 * math.pi * f[1:]
-    sx = px[1:].sum(axis=1)
-    sv = gyro_scale_sigma ** 2 * pg[1:].sum(axis=1) / w ** 2
-    if bias_sq is not None:  # the bias error, Gauss–Markov over bias_time_s, integrated
-        sb2 = bias_sq
-        sv = sv + 2.0 * sb2 * bias_time_s / (1.0 + (w * bias_time_s) ** 2) / w ** 2 / (2 * math.pi)
-    om2 = (w * tau_s / math.sqrt(2.0)) ** 2  # Ω², ω_c = √2/τ
-    d = (1.0 + om2 ** 2) ** 2
-    den = float(np.sum(om2 ** 2 * sx / d))
-    if not den > 0:
-        return 0.0
-    return float(np.clip(np.sum(om2 * (sx - (1.0 + om2 ** 2) * sv) / d) / den, 0.0, 1.0))
+    return _weight(f, px, pg, tau_s, gyro_scale_sigma, bias_sq, bias_time_s)
 
 
 def blend_weight_whole(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
@@ -617,22 +596,12 @@ def blend_weight_whole(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_
     a_i = kernels.rotate(q_i, accel)
     # in a_i's memory (rotate's output, C-contiguous, the quotient's layout): issue 19 item 5
     u = np.divide(a_i, np.maximum(np.linalg.norm(a_i, axis=1, keepdims=True), 1e-9), out=a_i)
-    m = u.mean(axis=0)
-    if not np.linalg.norm(m) > 0:
+    across = _across_vertical(u)
+    if across is None:
         return 0.0
-    m = m / np.linalg.norm(m)
-    e1 = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(m, e1)
-    # einsum, not BLAS (its threads stall on a loaded machine: 0.09–0.4 s per product at 1 M)
-    x = np.einsum("nj,kj->nk", u, np.stack([e1, e2]))
+    m, x = across
     del u, a_i
-    # the spectra only matter up to a few tens of ω_c (above it every term of the integrals
-    # falls as Ω⁻² or faster): taken at fs_d ≈ 100 f_c after an anti-alias low-pass
-    # (_decimate, its response at f_c 1 − 4·10⁻⁴; BROAD's 100 Hz: 13× fewer samples for
-    # Welch, its 60 s resolution kept)
-    r = max(1, min(int(rate_hz // (100.0 * math.sqrt(2.0) / (2.0 * math.pi * tau_s))),
-                   n // 256))
+    r = _decimation(rate_hz, tau_s, n)
     fs_d = rate_hz / r
     x = decimate_whole(x, r)
     seg = min(len(x), int(60.0 * fs_d))
@@ -650,13 +619,46 @@ def blend_weight_whole(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_
         w_h[:, c] -= p_m * m[c]
     del p_m
     _, pg = signal.welch(decimate_whole(w_h, r), fs=fs_d, nperseg=seg, axis=0)
+    sb2 = None
+    if bias_sigma is not None:  # the bias error's power, the whole array's mean of |σ|²
+        sb2 = float(np.mean(np.sum(np.square(bias_sigma[np.isfinite(bias_sigma).all(axis=1)]),
+                                   axis=1))) if np.isfinite(bias_sigma).any() else 0.0
+    return _weight(f, px, pg, tau_s, gyro_scale_sigma, sb2, bias_time_s)
+
+
+def _across_vertical(u: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(m, x) of :func:`blend_weight`: m the mean vertical of the directions u (N×3) in frame
+    I, x (N×2) their components across it; None when u has no mean direction."""
+    m = u.mean(axis=0)
+    if not np.linalg.norm(m) > 0:
+        return None
+    m = m / np.linalg.norm(m)
+    e1 = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(m, e1)
+    # einsum, not BLAS (its threads stall on a loaded machine: 0.09–0.4 s per product at 1 M)
+    return m, np.einsum("nj,kj->nk", u, np.stack([e1, e2]))
+
+
+def _decimation(rate_hz: float, tau_s: float, n: int) -> int:
+    """Rows per decimated row for :func:`blend_weight`'s spectra. They only matter up to a few
+    tens of ω_c (above it every term of the integrals falls as Ω⁻² or faster): taken at
+    fs_d ≈ 100 f_c after an anti-alias low-pass (:func:`_decimate`, its response at f_c
+    1 − 4·10⁻⁴; BROAD's 100 Hz: 13× fewer samples for Welch, its 60 s resolution kept)."""
+    return max(1, min(int(rate_hz // (100.0 * math.sqrt(2.0) / (2.0 * math.pi * tau_s))),
+                      n // 256))
+
+
+def _weight(f: np.ndarray, px: np.ndarray, pg: np.ndarray, tau_s: float,
+            gyro_scale_sigma: float, bias_sq: float | None, bias_time_s: float) -> float:
+    """:func:`blend_weight`'s w from the Welch spectra (frequencies f, Hz) of x (px) and of the
+    horizontal rate in frame I (pg), and the bias error's power ``bias_sq`` (None: none)."""
     w = 2.0 * math.pi * f[1:]
     sx = px[1:].sum(axis=1)
     sv = gyro_scale_sigma ** 2 * pg[1:].sum(axis=1) / w ** 2
-    if bias_sigma is not None:  # the bias error, Gauss–Markov over bias_time_s, integrated
-        sb2 = float(np.mean(np.sum(np.square(bias_sigma[np.isfinite(bias_sigma).all(axis=1)]),
-                                   axis=1))) if np.isfinite(bias_sigma).any() else 0.0
-        sv = sv + 2.0 * sb2 * bias_time_s / (1.0 + (w * bias_time_s) ** 2) / w ** 2 / (2 * math.pi)
+    if bias_sq is not None:  # the bias error, Gauss–Markov over bias_time_s, integrated
+        sv = sv + 2.0 * bias_sq * bias_time_s / (1.0 + (w * bias_time_s) ** 2) / w ** 2 / (
+            2 * math.pi)
     om2 = (w * tau_s / math.sqrt(2.0)) ** 2  # Ω², ω_c = √2/τ
     d = (1.0 + om2 ** 2) ** 2
     den = float(np.sum(om2 ** 2 * sx / d))
