@@ -322,8 +322,7 @@ def test_vqf_integrates_a_short_hole(method):
     data, m = broad_trial(str(BROAD_06))
     q_true = np.asarray(m["opt_quat"], float)
     keep = np.r_[0:27999, 28009:data.n]  # the tester's awk 'NR<28000 || NR>=28010'
-    holed = dataclasses.replace(data, t=data.t[keep], accel=data.accel[keep],
-                                gyro=data.gyro[keep])
+    holed = keep_rows(data, keep)
     ok = np.all(np.isfinite(q_true), axis=1)
     whole = inclination_rmse_deg(fuse(data, fuse_settings(method)).q[ok], q_true[ok])
     got = inclination_rmse_deg(fuse(holed, fuse_settings(method)).q[ok[keep]],
@@ -367,8 +366,7 @@ def test_a_fast_hand_held_rotation_is_no_coordinated_turn():
     data, m = broad_trial(str(BROAD_06))
     q_true = np.asarray(m["opt_quat"], float)
     keep = np.r_[0:27999, 28089:data.n]  # the tester's awk 'NR<28000 || NR>=28090'
-    holed = dataclasses.replace(data, t=data.t[keep], accel=data.accel[keep],
-                                gyro=data.gyro[keep])
+    holed = keep_rows(data, keep)
     ok = np.all(np.isfinite(q_true), axis=1)
     whole = inclination_rmse_deg(fuse(data, fuse_settings("smoother")).q[ok], q_true[ok])
     r = fuse(holed, fuse_settings("smoother"))
