@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from imucal.errors import ImucalError, ImucalWarning
+from imucal.session import block_chunks as bc
 from imucal.session import integrity
 from imucal.session import records as mr
 from imucal.session import schema as ss
@@ -349,6 +350,14 @@ class _Reader:
         at each offset: what a chunk whose own header is damaged is read by."""
         self.summary_channels: list[bytes] = []
         """Channel records of a verified summary: they override damaged copies in the data."""
+        self.indexed_layout: dict[int, tuple[int, dict[int, int], int]] = {}
+        """A verified summary's (record length, message index offsets by channel, message index
+        length) of the chunk at each offset: where its records lie (:meth:`indexed_tail`)."""
+        self.walk_stopped = False
+        """The last :meth:`walk` stopped where it was asked to."""
+        self.fast = False
+        """The chunks are read as the verified summary lists them (:meth:`indexed_tail`), not
+        found by walking the file: any record not as listed raises :class:`_NotFast`."""
 
     # ------------------------------------------------------------------ 1: the data section
     def chunk_header_ok(self, pos: int, head: bytes, limit: int) -> int | None:
@@ -383,8 +392,11 @@ class _Reader:
             pos += window
         return None
 
-    def walk(self, limit: int, summary_start: int) -> list[tuple[int, int, int]]:
-        """All sound top-level records of the data section, in order."""
+    def walk(self, limit: int, summary_start: int, stop_at: int | None = None
+             ) -> list[tuple[int, int, int]]:
+        """All sound top-level records of the data section, in order; only those before
+        ``stop_at`` when a record starts there (:attr:`walk_stopped` then says so)."""
+        self.walk_stopped = False
         items: list[tuple[int, int, int]] = []
         buf = self.buf
         pos = len(mr.MAGIC)
@@ -427,6 +439,9 @@ class _Reader:
             allowed = _DATA_OPS - {mr.OP_MESSAGE}  # imucal writes every message in a chunk
         pos = after_header
         while True:
+            if pos == stop_at:
+                self.walk_stopped = True
+                return items
             if pos + _HEAD > limit:
                 if pos < limit:
                     self.cut_at = pos
@@ -526,38 +541,43 @@ class _Reader:
             self.summary_note = "the footer is damaged"
             return 0, []
         verified = False
+        # the summary and footer read at once: its records are parsed from memory
+        summary = mr.BytesSource(self.buf.read(start, footer_pos + mr.FOOTER_SIZE - start),
+                                 start)
         if crc:
-            got = zlib.crc32(self.buf.read(start, footer_pos + mr.FOOTER_SIZE - 4 - start))
+            got = zlib.crc32(summary.read(start, footer_pos + mr.FOOTER_SIZE - 4 - start))
             if got != crc:
                 self.summary_note = "the summary is damaged (CRC); read by scanning the data"
                 return 0, []
             verified = True
         chunks = []
         try:
-            for op, body, length in mr.iter_records(self.buf, start, footer_pos):
+            for op, body, length in mr.iter_records(summary, start, footer_pos):
                 if verified and op == mr.OP_SCHEMA:
-                    self.on_schema(self.buf.read(body, length))
+                    self.on_schema(summary.read(body, length))
                 elif verified and op == mr.OP_CHANNEL:
-                    self.summary_channels.append(self.buf.read(body, length))
+                    self.summary_channels.append(summary.read(body, length))
                 elif op == mr.OP_STATISTICS:
-                    counts = mr.parse_statistics(self.buf.read(body, length))
+                    counts = mr.parse_statistics(summary.read(body, length))
                     if verified or all(v <= size for v in counts.values()):
                         self.capacity = counts
                         self.counts_verified = verified
                 elif verified and op == mr.OP_METADATA_INDEX:
-                    c = mr.Cursor(self.buf.read(body, length))
+                    c = mr.Cursor(summary.read(body, length))
                     at, ln = c.u64(), c.u64()
                     if len(mr.MAGIC) < at and at + ln <= start:
                         self.indexed_metadata.append((at, ln, c.str()))
                 elif op == mr.OP_CHUNK_INDEX:
-                    rec = self.buf.read(body, length)
+                    rec = summary.read(body, length)
                     off, ln = mr.parse_chunk_index(rec)
                     if len(mr.MAGIC) < off and off + ln <= start:
                         chunks.append((off, ln))
                         self.indexed_offsets.add(off)
                         if verified:
                             self.indexed_sizes[off] = mr.parse_chunk_index_sizes(rec)
-                            self.indexed_channels[off] = mr.parse_chunk_index_channels(rec)
+                            mi, mi_length = mr.parse_chunk_index_message_indexes(rec)
+                            self.indexed_channels[off] = tuple(mi)
+                            self.indexed_layout[off] = (ln, mi, mi_length)
         except (mr.Truncated, struct.error, ValueError):
             self.summary_note = "the summary is damaged; read by scanning the data"
             self.capacity = {}
@@ -878,11 +898,31 @@ class _Reader:
             targets.append(target)
 
     def read(self) -> None:
+        """Read the file: a sound block-layout file as its verified summary lists its chunks
+        (:attr:`fast`); anything not as listed there — damage, another layout — is read again
+        from the start the general way, by walking the file, which judges and names it."""
+        if _FAST and _PLANNED and not (self.check_blocks or self.restore_metadata
+                                       or self.damaged):
+            try:
+                self.read_once(fast=True)
+                return
+            except _NotFast:
+                self.__init__(self.buf, self.path)  # type: ignore[misc]
+        self.read_once(fast=False)
+
+    def read_once(self, fast: bool) -> None:
         summary_start, indexed = self.read_summary()
         limit = self.buf.size
         if summary_start:
             limit = summary_start
-        items = self.walk(limit, summary_start)
+        tail = self.indexed_tail(summary_start) if fast else None
+        if tail is None:
+            items = self.walk(limit, summary_start)
+        else:
+            items = self.walk(limit, summary_start, stop_at=tail[0][1] - _HEAD)
+            self.fast = self.walk_stopped and not (self.damaged or self.restored)
+            if self.fast:
+                items += tail
         seen = {body - _HEAD for op, body, _ in items if op == mr.OP_CHUNK}
         for off, ln in indexed:  # chunks the walk skipped as damaged but the index knows
             if off not in seen and ln > _HEAD:
@@ -899,7 +939,8 @@ class _Reader:
                 if op == mr.OP_METADATA or self.sealed_metadata(at, op, ln - _HEAD):
                     items.append((mr.OP_METADATA, at + _HEAD, ln - _HEAD))
         items.sort(key=lambda it: it[1])
-        self.chunk_sizes = [self.uncompressed_size(body) for op, body, _ in items
+        self.chunk_sizes = [self.indexed_sizes[body - _HEAD][2] if self.fast
+                            else self.uncompressed_size(body) for op, body, _ in items
                             if op == mr.OP_CHUNK]
         if self.summary_channels:  # verified: these are sound, the data's copies may not be
             items = [it for it in items if it[0] not in (mr.OP_SCHEMA, mr.OP_CHANNEL)]
@@ -927,6 +968,54 @@ class _Reader:
                 "metadata record checks out: a record no other check covers is damaged (a "
                 "message index, a chunk's header, a schema or channel record)")
 
+    def indexed_tail(self, summary_start: int) -> list[tuple[int, int, int]] | None:
+        """The chunk and message index records from the first chunk to the data-end record, as
+        the walk would find them, from a verified summary's chunk index alone — when its chunks
+        and their message indexes (one channel's per chunk) follow each other without a gap up
+        to a data-end record just before the summary (as imucal writes a file); else None. The
+        data-end record is read here; the records' own headers are checked as each chunk is
+        read (:func:`block_chunks.read_block_chunks`, :meth:`check_indexed`)."""
+        layout = self.indexed_layout
+        if not layout or not self.counts_verified or len(layout) != len(self.indexed_offsets):
+            return None
+        items: list[tuple[int, int, int]] = []
+        pos = min(layout)
+        for off in sorted(layout):
+            ln, mi, mi_length = layout[off]
+            comp, _csize, size = self.indexed_sizes[off]
+            if off != pos or len(mi) != 1 or next(iter(mi.values())) != off + ln \
+                    or comp not in _COMPRESSIONS or size > _MAX_CHUNK_BYTES \
+                    or mi_length < bc.MESSAGE_INDEX_OF_ONE - 16:
+                return None
+            items.append((mr.OP_CHUNK, off + _HEAD, ln - _HEAD))
+            items.append((mr.OP_MESSAGE_INDEX, off + ln + _HEAD, mi_length - _HEAD))
+            pos = off + ln + mi_length
+        end = mr.RECORD_HEADER_SIZE + 4
+        if pos + end != summary_start:
+            return None
+        op, length, crc = struct.unpack("<BQI", self.buf.read(pos, end))
+        if op != mr.OP_DATA_END or length != 4:
+            return None
+        self.data_end = (pos, crc)
+        return items
+
+    def check_indexed(self, c: _Planned) -> None:
+        """Raise :class:`_NotFast` unless the chunk record of ``c`` and the message index after
+        it have the headers the verified summary implies (what the walk would check)."""
+        off = c.body - _HEAD
+        ln, mi, mi_length = self.indexed_layout[off]
+        comp, csize, size = self.indexed_sizes[off]
+        width = _CHUNK_NAME + len(comp) + 8
+        head = self.buf.read(off, width)
+        op, length, got_size, clen = _CHUNK_LEN_AT.unpack_from(head, 0)
+        (records,) = mr._U64.unpack_from(head, width - 8)
+        mop, mlength, cid, nbytes = struct.unpack("<BQHI", self.buf.read(off + ln, 15))
+        if (op, length, got_size, clen, head[_CHUNK_NAME : width - 8], records) != (
+                mr.OP_CHUNK, ln - _HEAD, size, len(comp), comp.encode(), csize) \
+                or (mop, mlength, cid) != (mr.OP_MESSAGE_INDEX, mi_length - _HEAD, next(iter(mi))) \
+                or nbytes % 16 or 6 + nbytes != mlength:
+            raise _NotFast
+
     def uncompressed_size(self, body: int) -> int:
         return int(mr._U64.unpack_from(self.buf.read(body + 16, 8), 0)[0])
 
@@ -939,8 +1028,10 @@ class _Reader:
                      len(items))
         self.process_general(items[:first])
         rest = items[first:]
-        plan = self.plan(rest) if _PLANNED else None
+        plan = (self.plan_indexed(rest) if self.fast else self.plan(rest)) if _PLANNED else None
         if plan is None or not self.process_planned(rest, plan):
+            if self.fast:
+                raise _NotFast
             self.process_general(rest)
 
     # ------------------------------------------------------------------ 3a: the planned path
@@ -986,6 +1077,34 @@ class _Reader:
             rows[cid] = rows.get(cid, 0) + n
         return plan
 
+    def plan_indexed(self, rest: list[tuple[int, int, int]]) -> list[_Planned]:
+        """:meth:`plan` from the verified summary alone (:attr:`fast`): a block channel's chunk
+        holds one block message, its samples told by its size; a chunk of another channel
+        that is not read as data (poses) is handled whole. Raises :class:`_NotFast` for any
+        other chunk."""
+        rows: dict[int, int] = {}
+        plan = []
+        for op, body, length in rest:
+            if op != mr.OP_CHUNK:
+                continue
+            off = body - _HEAD
+            _ln, mi, mi_length = self.indexed_layout[off]
+            size = self.indexed_sizes[off][2]
+            (cid,) = mi
+            if cid in self.fixed:
+                raise _NotFast
+            if cid not in self.blocks:
+                c = _Planned(body, length, None, 0, 0, size)
+                self.check_indexed(c)
+                plan.append(c)
+                continue
+            n = self.blocks[cid].samples_in(size)
+            if mi_length != bc.MESSAGE_INDEX_OF_ONE or not n:
+                raise _NotFast
+            plan.append(_Planned(body, length, cid, n, rows.get(cid, 0), size))
+            rows[cid] = rows.get(cid, 0) + n
+        return plan
+
     def process_planned(self, rest: list[tuple[int, int, int]], plan: list[_Planned]) -> bool:
         """Read the chunks as planned (:meth:`plan`): worker threads take the next chunk, read,
         decompress (into a buffer each reuses, so no fresh memory per chunk), CRC-check it,
@@ -1008,6 +1127,8 @@ class _Reader:
         results: list[Any] = [None] * len(plan)
         taken = itertools.count()
         stop = threading.Event()
+        units = self.planned_units(plan)
+        kinds = {cid: bc.BlockKind(b.fields, b.truth, b.offsets) for cid, b in self.blocks.items()}
 
         read_size = max((c.length for c in plan if c.cid is not None), default=0)
 
@@ -1020,14 +1141,33 @@ class _Reader:
 
         def chunks() -> None:
             buf, raw = np.empty(largest, np.uint8), np.empty(read_size, np.uint8)
-            while not stop.is_set() and (i := next(taken)) < len(plan):
+            bufs = bc.Buffers()
+            while not stop.is_set() and (u := next(taken)) < len(units):
+                unit = units[u]
+                if isinstance(unit, tuple):  # block chunks read together (self.fast)
+                    where, group = unit
+                    seqs = bc.read_block_chunks(self.buf, group, kinds, out, bufs, _CHECK_CRC)
+                    if seqs is None:
+                        stop.set()
+                        return
+                    for chunk, i, first in zip(group, where, seqs, strict=True):
+                        results[i] = (chunk.n, first, first + chunk.n - 1, None, 1)
+                    self.compressions.add(group[0].compression)
+                    continue
+                i = unit
                 c = plan[i]
                 try:
                     data, note = self.decompress_chunk(
                         c.body, c.length, specs, *((buf, raw) if c.cid is not None else ()))
                 except _Corrupt as why:
+                    if self.fast:
+                        stop.set()
+                        return
                     results[i] = (0, None, None, (c.length + _HEAD, str(why), -1, -1), 0)
                     continue
+                if self.fast and note is not None:
+                    stop.set()
+                    return
                 if c.cid is None:
                     results[i] = bytes(data)
                     continue
@@ -1106,6 +1246,36 @@ class _Reader:
             sink.arrays, sink.parts = arrays, []
             sink.n = sum(n for _, n in runs)
         return True
+
+    def planned_units(self, plan: list[_Planned]
+                      ) -> list[int | tuple[list[int], list[bc.IndexedChunk]]]:
+        """The workers' tasks: a plan index each, or (:attr:`fast`) consecutive block chunks
+        read together (their plan indexes, and each as a :class:`block_chunks.IndexedChunk`),
+        holding up to :data:`_FAST_GROUP_BYTES`."""
+        units: list[int | tuple[list[int], list[bc.IndexedChunk]]] = []
+        group: list[bc.IndexedChunk] = []
+        rows: list[int] = []
+        size = 0
+        for i, c in enumerate(plan):
+            block = self.fast and c.cid is not None and c.cid in self.blocks
+            if group and (not block or size >= _FAST_GROUP_BYTES
+                          or self.indexed_sizes[c.body - _HEAD][0] != group[0].compression):
+                units.append((rows, group))
+                group, rows, size = [], [], 0
+            if not block:
+                units.append(i)
+                continue
+            assert c.cid is not None
+            off = c.body - _HEAD
+            ln, _mi, mi_length = self.indexed_layout[off]
+            comp, csize, _size = self.indexed_sizes[off]
+            group.append(bc.IndexedChunk(off, ln, mi_length, comp, csize, c.size, c.cid, c.n,
+                                         c.start))
+            rows.append(i)
+            size += c.size
+        if group:
+            units.append((rows, group))
+        return units
 
     def planned_block(self, c: _Planned, data, dest: dict[str, np.ndarray]) -> Any:
         """A worker's part of one planned chunk of a block channel: its one block message
@@ -1267,6 +1437,8 @@ _CHUNK_NAME = mr.RECORD_HEADER_SIZE + 8 + 8 + 8 + 4 + 4
 """Where a chunk record's compression name starts: after the record header, start and end
 time, uncompressed size, CRC and the name's length."""
 _CHUNK_LEN = struct.Struct("<Q16xQ4xI")
+_CHUNK_LEN_AT = struct.Struct("<BQ16xQ4xI")
+"""From a chunk record's start: record type, length, uncompressed size, compression name length."""
 """From a chunk record's byte 1: record length, uncompressed size, compression name length."""
 _MAX_METADATA_BYTES = 1 << 20
 """Larger than any metadata record imucal writes: a longer record is not tried as one."""
@@ -1289,6 +1461,19 @@ _GROUP_BYTES = 1 << 19
 
 class _Corrupt(Exception):
     pass
+
+
+class _NotFast(Exception):
+    """A record is not as the verified summary lists it (:attr:`_Reader.fast`): the file is
+    read again by walking it."""
+
+
+_FAST = True
+"""Read a sound block-layout file by its verified summary (:attr:`_Reader.fast`); tests turn
+it off to compare with the walk and the per-chunk decoding."""
+_FAST_GROUP_BYTES = 1 << 20
+"""A worker reads consecutive block chunks until they hold this many decompressed bytes
+(:func:`block_chunks.read_block_chunks`)."""
 
 
 _OP_HEADLESS_CHUNK = -1

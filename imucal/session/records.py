@@ -247,7 +247,7 @@ _LZ4_FLG_INDEPENDENT = 0x20
 _LZ4_FLG_BLOCK_CHECKSUM = 0x10
 _LZ4_FLG_CONTENT_SIZE = 0x08
 _LZ4_FLG_CONTENT_CHECKSUM = 0x04
-_LZ4_STORED = 0x80000000
+LZ4_STORED = 0x80000000
 """The high bit of a block's size word: the block is stored uncompressed."""
 
 
@@ -271,6 +271,15 @@ def _lz4_block_decoder():
 
 _LZ4_DECODE: object = None
 """The block decoder once looked up (False: none), see :func:`_lz4_block_decoder`."""
+
+
+def lz4_block_decoder():
+    """The LZ4 library's block decoder (:func:`_lz4_block_decoder`), looked up once; None
+    without one."""
+    global _LZ4_DECODE
+    if _LZ4_DECODE is None:
+        _LZ4_DECODE = _lz4_block_decoder() or False
+    return _LZ4_DECODE or None
 
 
 def lz4_frame_layout(frame) -> tuple[int, int] | None:
@@ -320,11 +329,11 @@ def decompress_into(data, compression: str, size: int, out):
         pos += 4
         if word == 0:
             break
-        n = word & ~_LZ4_STORED
+        n = word & ~LZ4_STORED
         if pos + n + tail > end or n > LZ4_BLOCK_BYTES:
             raise ValueError("LZ4 block runs past the frame")
         room = min(size - o, LZ4_BLOCK_BYTES)
-        if word & _LZ4_STORED:
+        if word & LZ4_STORED:
             if n > room:
                 raise ValueError("LZ4 frame decodes to more than the chunk declares")
             out[o : o + n] = src[pos : pos + n]
@@ -443,7 +452,7 @@ def lz4_salvage(frame, size: int) -> tuple[int, list[tuple[int, bytes]]]:
     def sized(q: int) -> int:
         """The block's compressed size if its size word is plausible, else −1."""
         w = word(q)
-        n = w & ~_LZ4_STORED
+        n = w & ~LZ4_STORED
         return n if w > 0 and n <= LZ4_BLOCK_BYTES and q + 4 + n + tail <= end else -1
 
     def block_at(q: int) -> bytes | None:
@@ -491,7 +500,7 @@ def _lz4_resync(src, start: int, block_at, is_end) -> int:
         return -1
     a = src[start:].astype(np.uint32)
     w = a[:-3] | a[1:-2] << 8 | a[2:-1] << 16 | a[3:] << 24
-    n = w & np.uint32(~_LZ4_STORED & 0xFFFFFFFF)
+    n = w & np.uint32(~LZ4_STORED & 0xFFFFFFFF)
     q = np.arange(start, start + len(w))
     ok = ((n > 0) & (n <= LZ4_BLOCK_BYTES) & (q + 8 + n <= end)) | (w == 0)
     for c in np.flatnonzero(ok):
@@ -646,6 +655,22 @@ class PreadFile:
         return self.size
 
 
+class BytesSource:
+    """Bytes read from a file at ``base``, read like a :class:`PreadFile` by file offset (the
+    summary, read at once and parsed from memory)."""
+
+    def __init__(self, data: bytes, base: int) -> None:
+        self.data = data
+        self.base = base
+        self.size = base + len(data)
+
+    def read(self, pos: int, n: int) -> bytes:
+        at = pos - self.base
+        if at < 0 or at + n > len(self.data):
+            raise Truncated(pos)
+        return self.data[at : at + n]
+
+
 def parse_header(body) -> tuple[str, str]:
     """(profile, library) of a Header record."""
     c = Cursor(body)
@@ -683,7 +708,8 @@ def parse_footer(src: PreadFile) -> tuple[int, int, int] | None:
     return start, offset_start, crc
 
 
-def iter_records(src: PreadFile, pos: int, end: int | None = None) -> Iterator[tuple[int, int, int]]:
+def iter_records(src: PreadFile | BytesSource, pos: int, end: int | None = None
+                 ) -> Iterator[tuple[int, int, int]]:
     """Walk a file's records from ``pos``: yields (opcode, body_start, body_length).
 
     Stops at ``end`` (default: end of file). A record that does not fit raises ``Truncated``
@@ -713,3 +739,13 @@ def parse_chunk_index_channels(body) -> tuple[int, ...]:
     """The channel ids of a ChunkIndex record's message index offsets (the chunk's channels)."""
     c = Cursor(body, 32)
     return tuple(c.id_map())
+
+
+def parse_chunk_index_message_indexes(body) -> tuple[dict[int, int], int]:
+    """(channel id → its message index record's offset, the message index records' length) of a
+    ChunkIndex record: where the records that follow the chunk lie."""
+    c = Cursor(body, 32)
+    offsets = c.id_map()
+    c.pos = 32
+    c.raw(c.u32())
+    return offsets, c.u64()

@@ -315,6 +315,7 @@ def block_layout(fields: tuple[tuple[str, str], ...], n: int
 
 
 
+@functools.lru_cache(maxsize=4096)
 def block_samples(fields: tuple[tuple[str, str], ...], payload_size: int) -> int | None:
     """The number of samples of a block message whose payload has ``payload_size`` bytes
     (None when no number gives that size): the size grows by a fixed amount per sample, give or

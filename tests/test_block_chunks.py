@@ -1,0 +1,163 @@
+"""Reading a sound block-layout file by its verified summary (imucal/session/block_chunks.py):
+the same session, bit for bit, as the per-chunk decoding and the general path, for every block
+schema, codec, odd and even sample counts, chunks of several LZ4 blocks and blocks cut short by
+the times; any damage sends the file back to the walk, with the same samples and warnings."""
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_store import assert_same_session, random_samples
+
+from imucal.session import reader as rd
+from imucal.session import records as mr
+from imucal.session.model import Pose, SensorConfig
+from imucal.session.reader import read_session, read_session_reference
+from imucal.session.writer import SessionWriter
+
+CFG = SensorConfig(accel_range_g=4, gyro_range_dps=1000, dlpf_cfg=2, smplrt_div=4,
+                   rate_hz=1000.0, source="serial", start_time="2026-12-14T08:00:00+00:00")
+
+
+def _write(path: Path, n: int, *, compression: str | None = None, chunk_samples: int | None = None,
+           truth: bool = True, steps: bool = False, seed: int = 0) -> tuple:
+    raw, counter, dev, log = random_samples(n, seed=seed, counter0=(1 << 32) - 3000)
+    if steps:  # host clock stepped back and forth: blocks end early (docs: the writer's rule)
+        log = log.copy()
+        log[n // 3 :] -= np.uint64(5_000_000_000)
+        log[n // 2 :] += np.uint64(9_000_000_000)
+    rng = np.random.default_rng(seed + 1)
+    q, omega = rng.normal(size=(n, 4)), rng.normal(size=(n, 3))
+    with SessionWriter(path, CFG, with_truth=truth, compression=compression,
+                       chunk_samples=chunk_samples, layout="blocks") as w:
+        for a in range(0, n, 7777):
+            s = slice(a, a + 7777)
+            w.write_samples(raw[s], counter[s], dev[s], log[s])
+            if truth:
+                w.write_truth(counter[s], q[s], omega[s], log[s])
+            if a % (3 * 7777) == 0:
+                w.write_pose(Pose(a // 7777, a, a + 100, "z up", [0.0, 0.0, 1.0]), int(log[a]))
+    return raw, counter, dev, log, q, omega
+
+
+def _read(path: Path, monkeypatch, fast: bool, planned: bool = True):
+    """(session, warnings, whether it was read by the summary) with the fast path on or off."""
+    monkeypatch.setattr(rd, "_FAST", fast)
+    monkeypatch.setattr(rd, "_PLANNED", planned)
+    used = []
+    read = rd._Reader.read_once
+
+    def spy(self, fast):
+        read(self, fast)
+        used.append(self.fast)
+
+    monkeypatch.setattr(rd._Reader, "read_once", spy)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        s = read_session(path)
+    monkeypatch.undo()
+    return s, [str(w.message) for w in caught], used[-1]
+
+
+def _same(a, b) -> None:
+    assert_same_session(a, b)
+    assert a.poses == b.poses and a.metadata == b.metadata and a.channels == b.channels
+    assert (a.truncated, a.truncation, a.recovered_bytes, a.compression, a.layout, a.dropped,
+            a.lost_before, a.lost_after, a.lost_messages, a.notes) == \
+        (b.truncated, b.truncation, b.recovered_bytes, b.compression, b.layout, b.dropped,
+         b.lost_before, b.lost_after, b.lost_messages, b.notes)
+
+
+@pytest.mark.parametrize(("compression", "chunk_samples", "n", "steps"), [
+    (None, None, 30_001, False),     # lz4, 2048-sample chunks (one LZ4 block each), odd tail
+    ("zstd", None, 20_000, False),
+    ("", 2049, 12_345, False),       # uncompressed, odd counts (CDR padding)
+    (None, 9001, 40_000, False),     # chunks of several LZ4 blocks
+    (None, None, 30_000, True),      # blocks cut short where the host clock steps
+])
+def test_read_by_the_summary_equals_the_per_chunk_decoding(tmp_path, monkeypatch, compression,
+                                                           chunk_samples, n, steps):
+    path = tmp_path / "b.mcap"
+    raw, counter, dev, log, q, omega = _write(path, n, compression=compression,
+                                              chunk_samples=chunk_samples, steps=steps)
+    fast, fast_warn, used = _read(path, monkeypatch, True)
+    assert used, "a sound block file is read by its summary"
+    chunked, chunked_warn, used_slow = _read(path, monkeypatch, False)
+    general, general_warn, _ = _read(path, monkeypatch, False, planned=False)
+    assert not used_slow and fast_warn == chunked_warn == general_warn == []
+    _same(fast, chunked)
+    _same(fast, general)
+    assert np.array_equal(fast.raw, raw) and np.array_equal(fast.counter, counter)
+    assert np.array_equal(fast.device_time_us, dev) and np.array_equal(fast.log_time_ns, log)
+    assert np.array_equal(fast.truth.q, q) and np.array_equal(fast.truth.omega, omega)
+    assert len(fast.poses) == len(range(0, n, 3 * 7777))
+
+
+def test_revision_1_blocks_read_by_the_summary(tmp_path, monkeypatch):
+    from imucal.session import writer
+
+    monkeypatch.setattr(writer, "SAMPLE_BLOCK_REVISION", 1)
+    path = tmp_path / "r1.mcap"
+    raw, counter, dev, log, _q, _omega = _write(path, 10_001)
+    monkeypatch.undo()
+    fast, fast_warn, used = _read(path, monkeypatch, True)
+    chunked, chunked_warn, _ = _read(path, monkeypatch, False)
+    assert used and fast_warn == chunked_warn == []
+    _same(fast, chunked)
+    slow = read_session_reference(path)
+    assert np.array_equal(fast.raw, slow["raw"]) and np.array_equal(fast.device_time_us, dev)
+    assert np.array_equal(fast.log_time_ns, log)
+
+
+def _chunks(path: Path) -> list[tuple[int, int]]:
+    src = mr.PreadFile(path)
+    start, _, _ = mr.parse_footer(src)
+    out = [mr.parse_chunk_index(src.read(body, ln)) for op, body, ln
+           in mr.iter_records(src, start, src.size - 8 - mr.FOOTER_SIZE)
+           if op == mr.OP_CHUNK_INDEX]
+    src.close()
+    return out
+
+
+def test_damage_goes_back_to_the_walk(tmp_path, monkeypatch):
+    """A flipped bit in a chunk's records, its header, its message index or its LZ4 frame, a
+    chunk shorter than indexed: read as without the fast path (the walk names the damage), with
+    the same samples, counts and warnings; a chunk's records moved to another place likewise."""
+    path = tmp_path / "b.mcap"
+    _write(path, 30_000)
+    data = path.read_bytes()
+    chunks = _chunks(path)
+    off, ln = chunks[len(chunks) // 2]
+    cases = {
+        "records": off + ln - 200,         # inside the LZ4 block: fails the CRC
+        "frame header": off + 55,          # the LZ4 frame's content size
+        "chunk header": off + 30,          # its CRC field
+        "message index": off + ln + 12,    # the message index's byte length
+        "compression": off + 42,           # 'lz4' -> another name
+        "size word": off + 66,             # the LZ4 block's size
+    }
+    for what, at in cases.items():
+        bad = bytearray(data)
+        bad[at] ^= 0x10
+        p = tmp_path / f"{what}.mcap"
+        p.write_bytes(bytes(bad))
+        fast, fast_warn, used = _read(p, monkeypatch, True)
+        slow, slow_warn, _ = _read(p, monkeypatch, False)
+        assert not used, what
+        assert fast_warn == slow_warn, what
+        _same(fast, slow)
+    sound, _, _ = _read(path, monkeypatch, True)
+    assert fast.samples < sound.samples or fast.truncated
+
+
+def test_a_file_of_other_layouts_is_read_as_before(tmp_path, monkeypatch):
+    """The per-sample layout and a block file with /imu/data (a per-sample channel) are not read
+    by the summary: as before."""
+    raw, counter, dev, log = random_samples(5000)
+    for layout, ros_imu in (("samples", False), ("blocks", True)):
+        p = tmp_path / f"{layout}.mcap"
+        with SessionWriter(p, CFG, layout=layout, ros_imu=ros_imu) as w:
+            w.write_samples(raw, counter, dev, log)
+        s, warn, used = _read(p, monkeypatch, True)
+        assert not used and not warn and np.array_equal(s.raw, raw)
