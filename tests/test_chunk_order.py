@@ -120,3 +120,16 @@ def test_a_counter_repeated_with_other_values_drops_both(tmp_path):
         s = read_session(p)
     assert s.counter.tolist() == [0, 1, 2, 3, 6, 7, 8, 9] and s.dropped == 2
     assert np.array_equal(s.raw, raw[[0, 1, 2, 3, 6, 7, 8, 9]])
+
+
+@given(st.integers(0, (1 << 32) - 1),
+       st.lists(st.sampled_from([0, 1, 2, 7, (1 << 31) - 1, 1 << 31, (1 << 31) + 1,
+                                 (1 << 32) - 1, (1 << 32) - 2]), max_size=12))
+def test_counter_steps_forward_is_the_unwrapped_counter_increasing(first, steps):
+    """The load's quick order check says what the unwrapped counter's steps say (a step of
+    2³¹ or more modulo 2³² is a step back, a real rollover a step forward)."""
+    from imucal.session.model import counter_steps_forward
+
+    counter = ((first + np.cumsum([0, *steps])) % (1 << 32)).astype(np.uint32)
+    u = unwrap_counter(counter)
+    assert counter_steps_forward(counter) == (u.size < 2 or bool(np.all(np.diff(u) > 0)))

@@ -171,3 +171,18 @@ def unwrap_counter(counter: np.ndarray) -> np.ndarray:
     np.cumsum(steps, out=out[1:])
     out[1:] += c[0]
     return out
+
+
+def counter_steps_forward(counter: np.ndarray) -> bool:
+    """Whether every step of the uint32 device ``counter`` is forward — 1 to 2³¹ − 1 modulo
+    2³², the steps :func:`unwrap_counter` makes positive — without unwrapping it (a load's check
+    that its rows are in order: two passes over the counter instead of an int64 copy and its
+    cumulative sum)."""
+    c = np.asarray(counter)
+    if c.dtype != np.uint32:
+        c = c.astype(np.uint32)
+    if c.size < 2:
+        return True
+    d = c[1:] - c[:-1]  # modulo 2³²
+    d -= np.uint32(1)
+    return bool(np.all(d < np.uint32((1 << 31) - 1)))

@@ -34,7 +34,7 @@ from imucal.session import block_chunks as bc
 from imucal.session import integrity
 from imucal.session import records as mr
 from imucal.session import schema as ss
-from imucal.session.model import Pose, SensorConfig, Session, Truth, unwrap_counter
+from imucal.session.model import Pose, SensorConfig, Session, Truth, counter_steps_forward, unwrap_counter
 
 FieldSpec = dict[str, tuple[str, tuple[int, ...]]]
 """A fixed-size channel's fields: name → (numpy dtype string, per-record shape)."""
@@ -1894,9 +1894,9 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str
     and rows that share a counter but differ are all dropped — which one is the sample cannot
     be told, and the rest of the recording is sound, so the counter's gap counts them as
     dropped rather than the whole file being refused (docs/session-format.md)."""
-    u = unwrap_counter(cols["counter"])
-    if u.size < 2 or bool(np.all(np.diff(u) > 0)):
+    if counter_steps_forward(cols["counter"]):
         return cols, ""
+    u = unwrap_counter(cols["counter"])
     order = np.argsort(u, kind="stable")
     cols = {k: v[order] for k, v in cols.items()}
     u = u[order]
