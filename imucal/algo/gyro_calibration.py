@@ -53,6 +53,10 @@ class GyroBias:
     """"none", "vertical" or "full"."""
     g_sensitivity: GSensitivity | None = None
     """The orientation-dependent part of the still readings, when the poses show one."""
+    rest: np.ndarray | None = None
+    """I×3 clipped means of each interval as read (nothing removed), rad/s."""
+    rest_sigma: np.ndarray | None = None
+    """I×3 their 1σ (white noise), rad/s."""
 
 
 G_SENS_P = 1e-3
@@ -149,9 +153,10 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
     specific force: the weighted mean minus G·ā), its 1σ comes from the pose means' residuals
     about bias + G·a — a per-pose scatter and a random walk told apart by their variogram
     (:func:`residual_variogram`) — plus G's uncertainty at ā."""
-    means, sigmas, weights = [], [], []
+    means, sigmas, weights, raw = [], [], [], []
     for k, g in enumerate(gyro_intervals):
         m, s = clipped_mean(g, clip)
+        raw.append(m)
         if latitude_deg is not None and ups is not None:
             m = m - earth_rate_sensor(ups[k], latitude_deg, heading_deg)
         means.append(m)
@@ -205,7 +210,7 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
             gs = None
     sigma = np.sqrt(white2 + earth2 + wander2)
     mode = "none" if latitude_deg is None else ("full" if heading_deg is not None else "vertical")
-    return GyroBias(bias, sigma, pose_means, mode, gs)
+    return GyroBias(bias, sigma, pose_means, mode, gs, np.array(raw), sig_i)
 
 
 def residual_variogram(resid: np.ndarray, t_mid: np.ndarray, known2: np.ndarray,
@@ -328,7 +333,9 @@ def move_samples(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
                  transitions: list[tuple[int, int]]):
     """Only the samples the fit integrates: each move's [start, end] copied once (bias removed)
     into one compact array, with the moves' start/end indices into it — every residual
-    evaluation then multiplies thousands of samples by M, not the whole session."""
+    evaluation then multiplies thousands of samples by M, not the whole session. ``bias``: one
+    (3,) for every move, or per move its value at the start and at the end (n_moves×2×3),
+    taken off as a straight line in time across the move (:class:`RestReadings`)."""
     gyro = np.asarray(gyro)
     t = np.asarray(t, float)
     if len(transitions) == 0:
@@ -338,13 +345,46 @@ def move_samples(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
     lengths = b - a + 1
     offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     idx = np.concatenate([np.arange(x, y + 1) for x, y in zip(a, b, strict=True)])
-    return (np.asarray(gyro[idx], float) - bias, t[idx], offsets, offsets + lengths - 1)
+    bias = np.asarray(bias, float)
+    if bias.ndim == 1:
+        return (np.asarray(gyro[idx], float) - bias, t[idx], offsets, offsets + lengths - 1)
+    tt = t[idx]
+    move = np.repeat(np.arange(len(a)), lengths)
+    s = _ramp(tt, offsets, offsets + lengths - 1, move)
+    ramp = bias[move, 0] + s[:, None] * (bias[move, 1] - bias[move, 0])
+    return (np.asarray(gyro[idx], float) - ramp, tt, offsets, offsets + lengths - 1)
+
+
+def _ramp(tt: np.ndarray, starts: np.ndarray, ends: np.ndarray, move: np.ndarray) -> np.ndarray:
+    """Per compact move sample (:func:`move_samples`), how far through its move it lies in
+    time: 0 at the move's first sample, 1 at its last."""
+    span = tt[ends] - tt[starts]
+    return (tt - tt[starts][move]) / np.where(span > 0, span, 1.0)[move]
+
+
+@dataclass(frozen=True)
+class RestReadings:
+    """The still poses around the moves, for :func:`fit_gyro_rotations`: what the gyro read at
+    rest just before and after each move — the bias, the Earth's rotation, a g-sensitivity and
+    a warming sensor's drift all in, as they are during the move. Over a move the fit takes off
+    the straight line in time from the reading before it to the one after. The capture's one
+    bias (:func:`gyro_bias`) misses there what the reading did since (a warming MPU-6050's
+    bias moves by up to 0.16 deg/s per °C, its random walk by 0.1–0.4 mrad/s over minutes) and
+    the Earth rate it holds, by 0.1–1 mrad/s: 0.3–3 mrad over a 3 s move, as much as the up
+    vectors' noise. On simulated captures (50 seeds, 14 poses × 2 s) the rest readings cut the
+    RMS error of M's entries by a third, 2.8 → 1.9 × 10⁻⁴ (bench/bench_calibration.py)."""
+
+    pose: np.ndarray
+    """n_moves×2 int: the still pose before and after each move (rows of ``mean``)."""
+    mean: np.ndarray
+    """P×3: each pose's gyro reading at rest (its clipped mean, nothing removed), rad/s."""
 
 
 def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
                        transitions: list[tuple[int, int]], up0: np.ndarray, up1: np.ndarray,
                        max_iter: int = 30, turns: np.ndarray | None = None,
-                       turn_closure_rad: float = math.radians(1.0)) -> GyroRotationFit:
+                       turn_closure_rad: float = math.radians(1.0),
+                       rest: RestReadings | None = None) -> GyroRotationFit:
     """Scale factors and misalignment (all nine entries of M) from rotations between poses.
 
     ``transitions``: (start, end) sample indices of each move (end of one still interval to the
@@ -352,13 +392,17 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
     with a central-difference Jacobian; 1σ from σ̂²(JᵀJ)⁻¹, σ̂² over 2 equations per move (the
     up mismatch of two unit vectors has no component along them).
 
+    ``rest`` (:class:`RestReadings`): over each move the gyro's rest readings before and after
+    it are taken off (a straight line in time) instead of ``bias``.
+
     ``turns`` (:func:`closed_turns`): moves that are k full turns about the vertical. The up
     vector cannot see a rotation about the vertical, so such a turn tells nothing about the
     scale along it through the up mismatch; each gives one equation more — its rotation about
     the vertical closes at k·360° — weighted as an up equation of the moves-only fit's
     scatter σ̂ over ``turn_closure_rad`` (how well a full turn by hand returns to its start
     heading). Without closed turns the fit is the moves-only one, to the bit."""
-    unbiased, t, starts, ends = move_samples(gyro, t, bias, transitions)
+    move_bias = bias if rest is None else rest.mean[np.asarray(rest.pose)]
+    unbiased, t, starts, ends = move_samples(gyro, t, move_bias, transitions)
     up0 = np.asarray(up0, float)
     up1 = np.asarray(up1, float)
     n_moves = len(transitions)

@@ -21,10 +21,13 @@ from imucal.algo import six_position as sp
 from imucal.algo import static_intervals as si
 from imucal.algo.gyro_calibration import (
     GSensitivity,
+    GyroBias,
+    RestReadings,
     apply_matrix,
     closed_turns,
     fit_gyro_rotations,
     gyro_bias,
+    move_samples,
     turn_angle_rad,
 )
 from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION as DEFAULT_CALIBRATION
@@ -370,8 +373,10 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
                          f"{MIN_ROTATIONS} or more moves from one still pose to the next")
         return gb, out
     turns = closed_turns(data.gyro, data.t, gb.bias, trans, u0, u1)
+    rest = _rest_readings(ivs, gb, trans)
     gf = fit_gyro_rotations(data.gyro, data.t, gb.bias, trans, u0, u1, turns=turns,
-                            turn_closure_rad=math.radians(settings.turn_closure_deg))
+                            turn_closure_rad=math.radians(settings.turn_closure_deg),
+                            rest=rest)
     if gf.residual_rms < gf.residual_rms_start and _plausible(gf.matrix) \
             and np.all(np.isfinite(gf.sigma)) and gf.sigma.max() < 0.02:
         n_turns = int((turns > 0).sum())
@@ -384,7 +389,8 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
             k = np.flatnonzero(turns > 0)
             sig = gf.turn_closure_sigma_rad
             out["closed_turns"] = [
-                _closed_turn_json(data, gb.bias, gf.matrix, trans[i], u0[i], int(turns[i]),
+                _closed_turn_json(data, rest.mean[rest.pose[i]], gf.matrix, trans[i], u0[i],
+                                  int(turns[i]),
                                   float(c), None if sig is None else float(sig[j]),
                                   settings.turn_closure_deg)
                 for j, (i, c) in enumerate(zip(k, gf.turn_closure_rad, strict=True))]
@@ -396,16 +402,26 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
     return gb, out
 
 
-def _closed_turn_json(data: ImuData, bias: np.ndarray, m: np.ndarray, move: tuple[int, int],
+def _rest_readings(ivs: list[StillInterval], gb: GyroBias,
+                   trans: list[tuple[int, int]]) -> RestReadings:
+    """The rotation fit's view of the still poses (:class:`RestReadings`): the gyro's rest
+    reading of the pose before and after each move (``trans`` from :func:`_transitions`)."""
+    assert gb.rest is not None
+    stop = {iv.stop - 1: i for i, iv in enumerate(ivs)}
+    pose = np.array([[stop[a], stop[a] + 1] for a, _ in trans], np.int64).reshape(-1, 2)
+    return RestReadings(pose, gb.rest)
+
+
+def _closed_turn_json(data: ImuData, rest: np.ndarray, m: np.ndarray, move: tuple[int, int],
                       up: np.ndarray, turns: int, closure_rad: float,
                       closure_sigma_rad: float | None, assumed_deg: float) -> dict:
     """One entry of ``gyro.closed_turns``: the corrected gyro's angle about the vertical over
-    the turn (signed, the right-hand rule about up) and how far it is from the k·360° turned
+    the turn (signed, the right-hand rule about up; ``rest``: the gyro's rest readings before
+    and after it, taken off as the fit does) and how far it is from the k·360° turned
     (negative: short), with the 1σ of that figure that M's uncertainty gives."""
     a, b = move
-    angle = math.degrees(turn_angle_rad(apply_matrix(m, np.asarray(data.gyro[a:b + 1], float)
-                                                     - bias), np.asarray(data.t[a:b + 1], float),
-                                        up))
+    rates, t, _, _ = move_samples(data.gyro, data.t, rest[None], [move])
+    angle = math.degrees(turn_angle_rad(apply_matrix(m, rates), t, up))
     sign = 1.0 if angle >= 0 else -1.0
     return {"start": int(a), "end": int(b), "turns": turns, "up": [float(x) for x in up],
             "angle_deg": angle, "closure_deg": sign * math.degrees(closure_rad),

@@ -1,5 +1,6 @@
 """A simulated session seen through a calibration made from its own true errors: what the attitude
-tests and bench/bench_attitude.py score a filter's gyro-bias estimate against."""
+tests and bench/bench_attitude.py score a filter's gyro-bias estimate against, and what a fitted
+gyro matrix is held to (:func:`gyro_matrix_truth`)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from imucal.errors import ImucalError
 
 if TYPE_CHECKING:
     from imucal.io.imu_data import ImuData
+    from imucal.sim.simulator import Simulation
 
 
 def calibrated_with_truth(path: str | Path, offset_dps: float = 0.3
@@ -74,3 +76,24 @@ def with_slow_turn(d: ImuData, truth: np.ndarray, rate_dps: float, seconds: floa
         temp=None if d.temp is None else np.concatenate([d.temp[k], d.temp]),
         truth_q=np.vstack([quat.multiply(qz, q0), d.truth_q]), truth_omega=None)
     return out, np.vstack([truth[k], truth])
+
+
+def gyro_matrix_truth(sim: Simulation, accel_matrix: np.ndarray) -> dict[str, np.ndarray]:
+    """The simulated sensor's gyro matrix (``corrected = M @ (measured − bias)``) in the terms
+    a fit can be held to. ``sensor``: T_g⁻¹ in the accelerometer's true lower-triangular frame
+    (C·T_a a rotation, C lower-triangular), per true second. ``clock``: the same per second of
+    the recording's clock — the board's, ``host_clock_error`` fast, so that every turn
+    integrates that much larger. ``frame``: per recording second, in the frame of the
+    accelerometer calibrated with ``accel_matrix`` (the rotation nearest accel_matrix·T_a),
+    the frame of the up vectors a rotation fit compares (docs/conventions.md §3.3,
+    ``gyro.matrix_sigma``)."""
+    tp = sim.truth_params()
+    ta, tg = np.array(tp["accel_T"]), np.array(tp["gyro_T"])
+    _, r_tri = np.linalg.qr(ta.T)  # Tₐ = Rᵀ·Qᵀ: C = (Rᵀ)⁻¹ is lower-triangular, C·Tₐ = Qᵀ
+    c_true = np.linalg.inv(r_tri.T)
+    c_true *= np.sign(np.diag(c_true))[:, None]
+    u, _, vt = np.linalg.svd(np.asarray(accel_matrix, float) @ ta)
+    clock = 1.0 + sim.host_clock_error
+    m = np.linalg.inv(tg)
+    return {"sensor": c_true @ ta @ m, "clock": c_true @ ta @ m / clock,
+            "frame": u @ vt @ m / clock}
