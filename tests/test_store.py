@@ -93,6 +93,28 @@ def test_reads_files_written_by_the_mcap_library(tmp_path):
     assert s.compression == "zstd"
 
 
+def test_imucal_messages_without_their_configuration_are_refused(tmp_path):
+    """T7-2: another tool's copy of the messages without the metadata (``mcap filter`` without
+    --include-metadata) holds raw counts whose ranges are unknown: refused, not read at
+    ±2 g / ±250 deg/s."""
+    n = 500
+    raw, counter, dev, log = random_samples(n, seed=5)
+    path = tmp_path / "nometa.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.LZ4)
+        w.start(profile="ros2", library="mcap-cli")
+        sid = w.register_schema(ss.SAMPLE_SCHEMA, "ros2msg", ss.SAMPLE_MSGDEF.encode())
+        cid = w.register_channel(ss.SAMPLE_TOPIC, "cdr", sid)
+        for i in range(n):
+            payload = struct.pack("<IQI7h", ss.CDR_LE_HEADER, int(dev[i]), int(counter[i]),
+                                  *raw[i].tolist())
+            w.add_message(cid, log_time=int(log[i]), data=payload, publish_time=int(log[i]))
+        w.finish()
+    with pytest.raises(ImucalError, match=r"no configuration record \(imucal.config.*"
+                                          r"--include-metadata"):
+        read_session(path)
+
+
 def test_messages_decode_with_ros2_tools(flight_session, tmp_path):
     """Foxglove / ROS 2 readers decode every field from the ros2msg schema and CDR payload
     (the per-sample layout; test_store_blocks.py decodes the block layout)."""

@@ -1762,6 +1762,16 @@ def _config(r: _Reader, path: Path) -> SensorConfig:
             f"{path}: its configuration record ({ss.CONFIG_METADATA}) is missing ({why}), so "
             f"the ranges are not known and the counts are not converted; {fix}a backup copy of "
             "the recording is the fix (the chip's ranges cannot be told from the counts)")
+    if ss.CONFIG_METADATA not in r.metadata:
+        # another tool's copy of imucal's messages without their metadata (e.g. `mcap filter`
+        # without --include-metadata): the messages are raw counts, meaningless without the
+        # ranges, so no default range is assumed (docs/session-format.md, "Metadata records")
+        raise ImucalError(
+            f"{path}: it holds imucal's raw-count messages but no configuration record "
+            f"({ss.CONFIG_METADATA}; the file was written by another tool, which copied the "
+            "messages without the metadata), so the ranges are not known and the counts are "
+            "not converted; copy the metadata too (`mcap filter --include-metadata`, or "
+            "`mcap merge` with the original) or read the original recording")
     values = r.metadata.get(ss.CONFIG_METADATA, {})
     cfg = SensorConfig.from_metadata(values)
     bad = _bad_range(values)
