@@ -412,8 +412,8 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             span = "1 s" if rows == start.window_rows else f"{t[rows - 1] - t[0]:.1f} s"
             notes.append(f"initial alignment over the first {span} (still)")
         # started still, it learns the gravity there itself
-        qs = QuaternionFilterSettings(tau_s=s.tau_s, gravity_mps2=mpu6050.G0 if b_rest is None
-                                      else g_rest)
+        qs = _after_tempcal(data, QuaternionFilterSettings(
+            tau_s=s.tau_s, gravity_mps2=mpu6050.G0 if b_rest is None else g_rest), notes)
         acc0 = None
         if b_rest is not None:  # started in motion: its low-pass starts where it settles
             acc0 = start_in_motion(g_in, a, t, s.tau_s)
@@ -673,6 +673,22 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
 UNCALIBRATED_BIAS_DPS = 20.0
 """The MPU-6050's zero-rate output tolerance, deg/s (datasheet: ±20 deg/s): the gyro bias of a
 board nobody calibrated is anywhere within it."""
+
+
+def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]
+                   ) -> QuaternionFilterSettings:
+    """``qs`` with the bound of the bias's temperature coefficient narrowed to what a
+    temperature model leaves (``bias_tempco_tempcal_dps_per_c``) when the calibration's model
+    corrected every sample within its valid range (docs/temperature-calibration.md); as given
+    otherwise (no model, or samples outside its range, where it is clamped)."""
+    from imucal.io.calibration_file import TEMPERATURE_MODEL_APPLIED
+
+    if TEMPERATURE_MODEL_APPLIED not in data.notes or data.temp is None:
+        return qs
+    notes.append(f"temperature model applied: the gyro's remaining temperature coefficient "
+                 f"is taken within ±{qs.bias_tempco_tempcal_dps_per_c:g} deg/s/°C (the "
+                 f"datasheet's ±{qs.bias_tempco_dps_per_c:g} without one)")
+    return replace(qs, bias_tempco_dps_per_c=qs.bias_tempco_tempcal_dps_per_c)
 
 
 def _rest_bias(data: ImuData, notes: list[str], rest_sigma: np.ndarray

@@ -430,6 +430,9 @@ def temperature_warning_of(temp: np.ndarray | None, name: str, cal: Calibration)
 
 CALIBRATION_APPLIED = "calibration applied"
 """The note :func:`apply_calibration` adds to the data's notes (analyses check for it)."""
+TEMPERATURE_MODEL_APPLIED = "temperature model applied per sample"
+"""The note :func:`apply_calibration` adds when the file's temperature model corrected every
+sample within its valid range (else its note is :func:`temperature_warning`'s)."""
 
 
 def apply_calibration(data: ImuData, cal: Calibration) -> ImuData:
@@ -441,7 +444,7 @@ def apply_calibration(data: ImuData, cal: Calibration) -> ImuData:
         temp = None
     if cal.temperature is not None:
         w = temperature_warning(data, cal)
-        notes.append(w if w else "temperature model applied per sample")
+        notes.append(w if w else TEMPERATURE_MODEL_APPLIED)
     if temp is not None and cal.temperature is not None and not np.all(np.isfinite(temp)):
         temp = np.where(np.isfinite(temp), temp, cal.temperature.reference_temperature_c)
     return replace(data, accel=cal.apply_accel(data.accel, temp),

@@ -139,6 +139,14 @@ class QuaternionFilterSettings:
     −40…85 °C), deg/s/°C: with a temperature the bias is b + c·(T − T₀), c a Kalman state per
     axis whose prior is uniform within ± this (σ = bound/√3); T the low-passed temperature, T₀
     its start (0: c left out)."""
+    bias_tempco_tempcal_dps_per_c: float = 0.016
+    """The same bound when a temperature model (``imucal tempcal``) has already corrected the
+    samples (fuse: the calibration's model applied within its valid range; used in place of
+    bias_tempco_dps_per_c): what is left is the fit's error and the unit's tempco
+    repeatability, taken as a tenth of the datasheet's bound. With the datasheet's bound there,
+    c took up the noise of the rests as a slope and carried it through the flight: simulated
+    drones (seeds 0–51, 1.5 g) after a tempcal whose slopes are off by up to 0.01 deg/s/°C, median
+    yaw drift 3.58 → 2.01° (VQF 53.7°); any bound from 0.005 to 0.03 gives the same within 4 %."""
     temperature_tau_s: float = 1.0
     """Time constant of the temperature's low-pass for that, s: only against its reading's
     noise, which is small (a count is 1/340 °C: 0.008 mrad/s at the bound), while every second
