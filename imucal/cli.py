@@ -204,8 +204,8 @@ def light_value(param: Any, value: Any, ctx: Any) -> Any:
     desc = param.type_descriptor
     info = desc.parameter_info
     many = param.multiple or param.nargs != 1
-    if value is None:
-        return () if many else None  # as Typer's RuntimeParam.coerce
+    if value is None:  # as Typer's RuntimeParam.coerce: () only for a repeated or variadic
+        return () if param.multiple or param.nargs == -1 else None  # one (a pair: None)
     ann = desc.annotation
     if many or info.parser is not None or desc.file_annotation is not None:
         return _NOT_LIGHT

@@ -30,12 +30,29 @@ longest τ (the term alone cannot exceed the 95 % upper confidence limit there) 
 (the white noise's from the shortest τ fitted, which must lie past the sensor's low-pass: inside
 its correlation time the curve is far below the white line — :func:`lowpass_peak` finds where
 that ends when the filter is not recorded).
+
+A first-order Gauss–Markov bias (exponentially correlated noise: stationary σ, correlation
+time T_c) makes a hump no IEEE-952 power law follows — it rises as τ^+½ (a random walk of
+rate q_c = 2σ²/T_c) inside T_c, peaks at 1.89·T_c and falls as white noise of density
+√(q_c)·T_c past it. Its Allan variance (IEEE Std 952, annex C; El-Sheimy et al. 2008)
+
+    σ²(τ) = (q_c·T_c²/τ)·[1 − (T_c/2τ)(3 − 4e^{−τ/T_c} + e^{−2τ/T_c})]
+
+is linear in q_c for a fixed T_c, so it joins the NNLS as one more column; T_c is found by a
+1-D search (a log-spaced scan, then a bounded refinement) and costs the criterion one
+parameter more. Without it a hump is fitted as quantisation + white + bias instability, and
+the white noise density read under it came out 33–44 % low (τ_c 0.05 s on white samples; 0.2 s
+behind a 184 Hz DLPF). It is kept only where the curve shows it — the term dominates over
+``min_flat_span`` in τ and the criterion needs it strongly (ΔBIC > ``STRONG_EVIDENCE`` against
+the best model without it) —, and reported as σ and T_c with 68 % intervals (σ from the fit's
+covariance at the fitted T_c, T_c from the profile of the criterion's χ²).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +67,18 @@ STRONG_EVIDENCE = 10.0
 _B = TERMS.index("bias_instability")
 _K, _R = TERMS.index("random_walk"), TERMS.index("rate_ramp")
 _W, _Q, _D = TERMS.index("white"), TERMS.index("quantization"), 5
+GAUSS_MARKOV = "gauss_markov"
+"""The correlated-noise term's name (it is not one of the power laws of ``TERMS``)."""
+_G = 6
+"""θ's index of the Gauss–Markov term (q_c; after the five terms and the band-limit nuisance)."""
+GM_PEAK_FACTOR = 1.89
+"""A first-order Gauss–Markov process' ADEV peaks at this × its correlation time (IEEE Std
+952, annex C)."""
+GM_PER_DECADE = 6
+"""Correlation times scanned per decade before the refinement."""
+GM_EDGE = 2.0
+"""The hump's peak must lie this factor inside both ends of the fitted τ (the upper one within
+the trusted range): a peak at an end is a random walk's rise or a white tail, not a hump."""
 _SUBSETS = [np.array(m, bool) for m in itertools.product((False, True), repeat=6)
             if any(m[:5]) and (m[_K] or not m[_R]) and (m[_W] or not m[_D])
             and not (m[_Q] and m[_D])]
@@ -61,6 +90,25 @@ length one random-walk path looks like a ramp, so the ramp is only a term on top
 def _basis(tau: np.ndarray) -> np.ndarray:
     return np.stack([3 / tau**2, 1 / tau, np.full_like(tau, _FLICKER), tau / 3, tau**2 / 2],
                     axis=1)
+
+
+def gauss_markov_avar(tau: np.ndarray, corr_s: float) -> np.ndarray:
+    """Allan variance of a first-order Gauss–Markov process of unit q_c (its driving white
+    noise's density squared; stationary σ² = q_c·T_c/2) and correlation time ``corr_s`` (T_c):
+    (T_c²/τ)·[1 − (T_c/2τ)(3 − 4e^{−τ/T_c} + e^{−2τ/T_c})] (IEEE Std 952, annex C). For
+    τ ≪ T_c the bracket cancels to (τ/T_c)²/3 − …, taken from its series there."""
+    tau = np.asarray(tau, float)
+    x = tau / corr_s
+    small = x < 0.05
+    bracket = np.empty_like(x)
+    xl = x[~small]
+    bracket[~small] = 1.0 - (3.0 - 4.0 * np.exp(-xl) + np.exp(-2.0 * xl)) / (2.0 * xl)
+    xs = x[small]
+    series = np.zeros_like(xs)
+    for n in range(12, 2, -1):  # −Σ_{n≥3} (−1)ⁿ (2ⁿ − 4) xⁿ⁻¹ / (2·n!)
+        series -= (-1) ** n * (2**n - 4) * xs ** (n - 1) / (2 * math.factorial(n))
+    bracket[small] = series
+    return corr_s**2 / tau * bracket
 
 
 def _design(tau: np.ndarray) -> np.ndarray:
@@ -101,6 +149,11 @@ class NoiseTerm:
     """For a term the curve does not resolve: the largest value the longest τ allows."""
     note: str = ""
     """Why the value is None (or how it was read)."""
+    correlation_time_s: float | None = None
+    """The Gauss–Markov term's correlation time T_c (s); None for the other terms."""
+    correlation_time_ci: tuple[float, float] | None = None
+    """Its confidence interval (settings.ci) from the profile of the fit's χ² over T_c; None
+    where the profile does not close within a factor ``GM_PROFILE_SPAN`` of T_c."""
 
 
 @dataclass
@@ -118,6 +171,10 @@ class NoiseFit:
     """τ-correlation factor: grid points per independent estimate."""
     band_limit: float = 0.0
     """Coefficient of the −1/τ² band-limit nuisance term (units²·s²)."""
+    gm_q: float = 0.0
+    """The Gauss–Markov term's q_c (units²/s; 0 when the model has none)."""
+    gm_corr_s: float | None = None
+    """Its correlation time T_c, s (None when the model has none)."""
 
     def model(self, tau: np.ndarray) -> np.ndarray:
         """The fitted ADEV; NaN below the shortest τ used (the band-limit term's expansion
@@ -125,6 +182,8 @@ class NoiseFit:
         tau = np.asarray(tau, float)
         theta = np.append(self.coefficients**2, self.band_limit)
         var = _design(tau) @ theta
+        if self.gm_corr_s is not None and self.gm_q > 0:
+            var = var + self.gm_q * gauss_markov_avar(tau, self.gm_corr_s)
         out = np.sqrt(np.maximum(var, 0.0))
         out[(tau < self.tau_min) | (var <= 0)] = np.nan
         return out
@@ -281,12 +340,14 @@ def lowpass_end(tau: np.ndarray, adev: np.ndarray) -> float | None:
 
 def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
               settings: NoiseFitSettings = DEFAULT_NOISE_FIT) -> NoiseFit:
-    """Choose and fit the IEEE-952 terms for one axis' ADEV (τ ≥ settings.tau_min_s)."""
+    """Choose and fit the IEEE-952 terms and a Gauss–Markov hump for one axis' ADEV
+    (τ ≥ settings.tau_min_s)."""
     from imucal.algo.allan import confidence_interval
 
     sel = (tau >= settings.tau_min_s) & np.isfinite(adev) & (adev > 0)
     t, a, nu = tau[sel], adev[sel], np.maximum(edf[sel], 1.0)
-    empty = {k: NoiseTerm(None, None, note="too few τ values to fit") for k in TERMS}
+    empty = {k: NoiseTerm(None, None, note="too few τ values to fit")
+             for k in (*TERMS, GAUSS_MARKOV)}
     if len(t) < 3:
         return NoiseFit(empty, np.zeros(5), settings.tau_min_s)
     basis = _design(t)
@@ -295,35 +356,50 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
     n_eff = octaves / OCTAVES_PER_INDEPENDENT + 1.0
     kappa = max(len(t) / n_eff, 1.0)
 
-    def candidate(mask: np.ndarray):
-        theta_m, chi2, jw = nnls_irls(basis[:, mask], var, nu)
-        theta = np.zeros(6)
+    def candidate(mask: np.ndarray, corr_s: float | None = None) -> _Candidate:
+        b = basis if corr_s is None else np.column_stack([basis, gauss_markov_avar(t, corr_s)])
+        theta_m, chi2, jw = nnls_irls(b[:, mask[:b.shape[1]]], var, nu)
+        theta = np.zeros(7)
         theta[mask] = theta_m
-        k = int(np.count_nonzero(theta_m > 0))
-        return chi2 / kappa + k * math.log(n_eff), theta, jw, mask
+        # T_c is a parameter of the model too, when its term is in it
+        k = int(np.count_nonzero(theta_m > 0)) + int(theta[_G] > 0)
+        return _Candidate(chi2 / kappa + k * math.log(n_eff), theta, jw, mask, corr_s, chi2)
 
-    fits = sorted((candidate(m) for m in _SUBSETS), key=lambda f: f[0])
+    base = [candidate(np.append(m, False)) for m in _SUBSETS]
+    best_base = min(f.ic for f in base)
     grid = np.exp(np.linspace(math.log(t[0]), math.log(t[-1]), 400))
     guard_note: dict[int, str] = {}
+    # a hump must be one: out of the white noise, dominating over min_flat_span, into its
+    # own tail, and strongly needed; the others are no candidates at all
+    humps = []
+    for cand in sorted(_gauss_markov_candidates(t, settings, candidate), key=lambda f: f.ic):
+        why = _hump_doubt(grid, cand.theta, cand.corr_s, settings, best_base - cand.ic,
+                          (t, var, nu, kappa))
+        if why:
+            guard_note.setdefault(_G, why)
+        else:
+            humps.append(cand)
+    fits = sorted(base + humps, key=lambda f: f.ic)
     chosen_fit = fits[0]
     for cand in fits:
-        ic, theta = cand[0], cand[1]
+        ic, theta = cand.ic, cand.theta
         chosen_fit = cand
         # a rate ramp must show its own +1 slope, not one random-walk path's trend
-        if theta[_R] > 0 and not _resolved(grid, theta, _R, settings):
+        if theta[_R] > 0 and not _resolved(grid, theta, _R, settings, cand.corr_s):
             guard_note[_R] = _guard_text(settings)
             continue
         # a flat term without a flat region: keep it only if the curve strongly needs it
-        if theta[_B] > 0 and not _resolved(grid, theta, _B, settings):
-            without = next(f[0] for f in fits if f[1][_B] == 0)
+        if theta[_B] > 0 and not _resolved(grid, theta, _B, settings, cand.corr_s):
+            without = next(f.ic for f in fits if f.theta[_B] == 0)
             if without - ic < STRONG_EVIDENCE:
                 continue
         break
-    ic, theta, jw, mask = chosen_fit
+    ic, theta, jw, mask, corr_s = (chosen_fit.ic, chosen_fit.theta, chosen_fit.jw,
+                                   chosen_fit.mask, chosen_fit.corr_s)
     c = np.sqrt(theta[:5])
     # covariance of θ on the kept terms, inflated by the τ correlation
     keep = theta > 0
-    cov = np.full((6, 6), np.nan)
+    cov = np.full((7, 7), np.nan)
     if keep.any():
         jk = jw[:, theta[mask] > 0]
         try:
@@ -348,14 +424,14 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
                          f"at τ = {t[j]:.3g} s")
             terms[name] = NoiseTerm(None, None, None, ub, note)
             continue
-        rng = _dominant(grid, theta, k)
+        rng = _dominant(grid, theta, k, corr_s)
         value = float(c[k])
         s = math.sqrt(cov[k, k]) if np.isfinite(cov[k, k]) else math.nan
         ci = None
         if np.isfinite(s):
             ci = (math.sqrt(max(theta[k] - z * s, 0.0)), math.sqrt(theta[k] + z * s))
         note = "fitted"
-        if name == "bias_instability" and not _resolved(grid, theta, k, settings):
+        if name == "bias_instability" and not _resolved(grid, theta, k, settings, corr_s):
             # in the fit (the curve bends there) but no flat region: not a bias instability
             terms[name] = NoiseTerm(None, None, None, None,
                                     "the fit needs a flat term but the curve has no flat region: "
@@ -364,9 +440,178 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
         if name == "bias_instability" and settings.tau_trust_s is not None and rng is not None:
             rng = (rng[0], min(rng[1], settings.tau_trust_s))
         terms[name] = NoiseTerm(value, rng, ci, None, note)
-    chosen = tuple(n for k, n in enumerate(TERMS) if keep[k])
+    gm_q = float(theta[_G])
+    if gm_q > 0 and corr_s is not None:
+        terms[GAUSS_MARKOV] = _hump_term(chosen_fit, cov[_G, _G], z, kappa, grid, candidate)
+    else:
+        corr_s = None
+        terms[GAUSS_MARKOV] = NoiseTerm(None, None, note=guard_note.get(
+            _G, "the curve shows no Gauss–Markov hump (the chosen model leaves it out)"))
+    chosen = tuple(n for k, n in enumerate((*TERMS, "", GAUSS_MARKOV)) if keep[k] and n)
     return NoiseFit(terms, c, settings.tau_min_s, chosen, float(ic), float(kappa),
-                    float(theta[_D]))
+                    float(theta[_D]), gm_q if corr_s is not None else 0.0, corr_s)
+
+
+@dataclass
+class _Candidate:
+    """One candidate model of :func:`fit_noise`."""
+
+    ic: float
+    """Its criterion (BIC)."""
+    theta: np.ndarray
+    """θ of the five terms, the band-limit nuisance and the Gauss–Markov q_c (7)."""
+    jw: np.ndarray
+    """The weighted design matrix of its last NNLS solve (the columns of ``mask``)."""
+    mask: np.ndarray
+    """The columns in the model (7)."""
+    corr_s: float | None
+    """The Gauss–Markov term's T_c (s), None for a model without that column."""
+    chi2: float
+    """Its χ² (not divided by κ)."""
+
+
+GM_PROFILE_SPAN = 30.0
+"""T_c's interval is looked for within this factor of the fitted T_c."""
+
+
+def _gauss_markov_candidates(t: np.ndarray, settings: NoiseFitSettings,
+                             candidate: Callable[..., _Candidate]) -> list[_Candidate]:
+    """The models with a Gauss–Markov term: T_c from the scan of the fullest model with it
+    (white, bias instability, random walk, rate ramp, band limit) over log-spaced T_c whose
+    peak lies inside the fitted τ, refined; every subset with white noise at that T_c; and
+    the best of them refined again on its own T_c."""
+    top = t[-1] if settings.tau_trust_s is None else min(t[-1], settings.tau_trust_s)
+    lo, hi = GM_EDGE * t[0] / GM_PEAK_FACTOR, top / (GM_EDGE * GM_PEAK_FACTOR)
+    if len(t) < 8 or hi <= 2 * lo:
+        return []
+    corr = np.exp(np.linspace(math.log(lo), math.log(hi),
+                              int(math.ceil(GM_PER_DECADE * math.log10(hi / lo))) + 1))
+    full = np.array([False, True, True, True, True, True, True])
+    scan = [candidate(full, c) for c in corr]
+    with_hump = [j for j, f in enumerate(scan) if f.theta[_G] > 0]
+    if not with_hump:
+        return []
+    j = min(with_hump, key=lambda i: scan[i].chi2)
+    c0 = _refine(candidate, full, corr[max(j - 1, 0)], corr[min(j + 1, len(corr) - 1)])
+    out = [candidate(np.append(m, True), c0) for m in _SUBSETS if m[_W]]
+    out = [f for f in out if f.theta[_G] > 0]
+    if not out:
+        return []
+    k = min(range(len(out)), key=lambda i: out[i].ic)
+    step = corr[1] / corr[0]
+    c1 = _refine(candidate, out[k].mask, max(c0 / step, lo), min(c0 * step, hi))
+    refined = candidate(out[k].mask, c1)
+    if refined.theta[_G] > 0 and refined.ic <= out[k].ic:
+        out[k] = refined
+    return out
+
+
+def _refine(candidate: Callable[..., _Candidate], mask: np.ndarray, lo: float,
+            hi: float) -> float:
+    """The T_c within [lo, hi] of least χ² for the model of ``mask`` (bounded 1-D search)."""
+    from scipy.optimize import minimize_scalar
+
+    if hi <= lo:
+        return lo
+    r = minimize_scalar(lambda u: candidate(mask, math.exp(u)).chi2,
+                        bounds=(math.log(lo), math.log(hi)), method="bounded",
+                        options={"xatol": 0.005})
+    return float(math.exp(r.x))
+
+
+GM_TAIL = 5.0
+"""The hump's tail, where its term is white noise of density √(q_c)·T_c, starts at this × T_c
+(the ADEV there is within 30 % of that white line's)."""
+GM_TAIL_SE = 3.0
+"""The curve past the hump may lie this many standard errors (of the edf-weighted mean log
+ratio of the variances, the τ correlation κ counted) from the model at most."""
+
+
+def _hump_doubt(grid: np.ndarray, theta: np.ndarray, corr_s: float | None,
+                settings: NoiseFitSettings, evidence: float,
+                curve: tuple[np.ndarray, np.ndarray, np.ndarray, float]) -> str:
+    """Why a fitted Gauss–Markov term is not a hump the curve shows ("" when it is). A hump
+    rises out of a white floor and falls into its own white tail: the white noise must
+    dominate the curve somewhere before the term does (a correlated term dominant from the
+    first τ is the white noise's own low-pass; one rising out of quantisation leaves the
+    white density to its tail), the term must dominate over ``min_flat_span`` in τ within
+    the trusted range, the curve past the hump (τ ≥ ``GM_TAIL``·T_c, ``curve`` = τ, σ², ν,
+    κ of the fit) must follow the model's tail (a curve that falls back faster than τ^−½ —
+    a vibration's peak, which falls as τ^−1 — is no Gauss–Markov process, whose σ²·τ never
+    falls), and it must be strongly needed (ΔBIC against the best model without it >
+    ``STRONG_EVIDENCE``)."""
+    assert corr_s is not None
+    parts = _parts(grid, theta, corr_s)
+    total = parts.sum(axis=1)
+    hump = np.flatnonzero(parts[:, -1] >= 0.5 * total)
+    white = np.flatnonzero(parts[:, _W] >= 0.5 * total)
+    if not hump.size or not white.size or white[0] > hump[0]:
+        return ("no Gauss–Markov hump: the correlated term does not rise out of the white "
+                "noise (the white noise does not dominate the curve before it)")
+    if not _resolved(grid, theta, _G, settings, corr_s):
+        return "no Gauss–Markov hump: " + _guard_text(settings)
+    t, var, nu, kappa = curve
+    tail = t >= GM_TAIL * corr_s
+    if settings.tau_trust_s is not None:
+        tail &= t <= settings.tau_trust_s
+    if tail.any():
+        model = _design(t[tail]) @ theta[:6] + theta[_G] * gauss_markov_avar(t[tail], corr_s)
+        w = nu[tail] / 2
+        off = float(np.sum(w * np.log(var[tail] / np.maximum(model, 1e-300))) / w.sum())
+        se = math.sqrt(kappa / w.sum())
+        if abs(off) > GM_TAIL_SE * se:
+            return (f"no Gauss–Markov hump: the curve past it lies {math.exp(off / 2):.2f}× "
+                    "the tail of one (a vibration's peak falls faster than τ^−½)")
+    if evidence < STRONG_EVIDENCE:
+        return (f"no Gauss–Markov hump: the curve needs it weakly (ΔBIC {evidence:.3g} ≤ "
+                f"{STRONG_EVIDENCE:g})")
+    return ""
+
+
+def _hump_term(fit: _Candidate, var_q: float, z: float, kappa: float, grid: np.ndarray,
+               candidate: Callable[..., _Candidate]) -> NoiseTerm:
+    """The Gauss–Markov term of the chosen model: σ = √(q_c·T_c/2) with its interval from
+    q_c's variance at the fitted T_c, and T_c's interval from the profile."""
+    corr_s = fit.corr_s
+    assert corr_s is not None
+    q = float(fit.theta[_G])
+    ci = None
+    if np.isfinite(var_q):
+        s = math.sqrt(var_q)
+        ci = (math.sqrt(max(q - z * s, 0.0) * corr_s / 2), math.sqrt((q + z * s) * corr_s / 2))
+    return NoiseTerm(math.sqrt(q * corr_s / 2), _dominant(grid, fit.theta, _G, corr_s), ci,
+                     None, "fitted", corr_s, _profile_interval(fit, z, kappa, candidate))
+
+
+def _profile_interval(fit: _Candidate, z: float, kappa: float,
+                      candidate: Callable[..., _Candidate]) -> tuple[float, float] | None:
+    """T_c's interval: where the profile χ²/κ of the chosen model (its other θ refitted at
+    each T_c) rises z² above its minimum, looked for an octave at a time up to
+    ``GM_PROFILE_SPAN``× either side; None when it does not close there."""
+    from scipy.optimize import brentq
+
+    assert fit.corr_s is not None
+    u0 = math.log(fit.corr_s)
+    target = fit.chi2 / kappa + z * z
+
+    def rise(u: float) -> float:
+        return candidate(fit.mask, math.exp(u)).chi2 / kappa - target
+
+    span = math.log(GM_PROFILE_SPAN)
+    ends = []
+    for sign in (-1.0, 1.0):
+        prev, end = 0.0, None
+        while prev < span:
+            step = min(prev + math.log(2.0), span)
+            if rise(u0 + sign * step) > 0:
+                a, b = sorted((u0 + sign * prev, u0 + sign * step))
+                end = math.exp(brentq(rise, a, b, xtol=0.005))
+                break
+            prev = step
+        if end is None:
+            return None
+        ends.append(end)
+    return ends[0], ends[1]
 
 
 def _guard_text(settings: NoiseFitSettings) -> str:
@@ -375,18 +620,30 @@ def _guard_text(settings: NoiseFitSettings) -> str:
             + " to be told apart")
 
 
-def _resolved(grid: np.ndarray, theta: np.ndarray, k: int, settings: NoiseFitSettings) -> bool:
-    """The guard for bias instability and rate ramp: the term dominates over
-    ``min_flat_span`` in τ within the trusted range."""
-    rng = _dominant(grid, theta, k)
+def _resolved(grid: np.ndarray, theta: np.ndarray, k: int, settings: NoiseFitSettings,
+              corr_s: float | None = None) -> bool:
+    """The guard for bias instability, rate ramp and the Gauss–Markov term: the term
+    dominates over ``min_flat_span`` in τ within the trusted range."""
+    rng = _dominant(grid, theta, k, corr_s)
     trust = settings.tau_trust_s
     if rng is not None and trust is not None:
         rng = (rng[0], min(rng[1], trust)) if rng[0] < trust else None
     return rng is not None and rng[1] / rng[0] >= settings.min_flat_span
 
 
-def _dominant(grid: np.ndarray, theta: np.ndarray, k: int) -> tuple[float, float] | None:
+def _parts(grid: np.ndarray, theta: np.ndarray, corr_s: float | None) -> np.ndarray:
+    """Each term's Allan variance on ``grid``: the five terms, and the Gauss–Markov term as
+    a sixth column when the model has one."""
     parts = _basis(grid) * theta[:5]
+    if corr_s is not None and theta[_G] > 0:
+        parts = np.column_stack([parts, theta[_G] * gauss_markov_avar(grid, corr_s)])
+    return parts
+
+
+def _dominant(grid: np.ndarray, theta: np.ndarray, k: int,
+              corr_s: float | None = None) -> tuple[float, float] | None:
+    parts = _parts(grid, theta, corr_s)
+    k = parts.shape[1] - 1 if k == _G else k
     total = parts.sum(axis=1)
     share = np.divide(parts[:, k], total, out=np.zeros(len(grid)), where=total > 0)
     return _longest_run(grid, share >= 0.5)

@@ -13,6 +13,7 @@ from imucal._numba import plain_below
 from imucal.algo import allan
 from imucal.algo.clipped_stats import ClipSettings, clipped_window_means, column_mean_std
 from imucal.algo.noise_model import (
+    GAUSS_MARKOV,
     LOWPASS_HUMP_S,
     LOWPASS_PEAK_FACTOR,
     LOWPASS_SEARCH_MAX_S,
@@ -148,6 +149,10 @@ class SensorDrift:
     def ranges(self, name: str) -> list:
         return [f.terms[name].tau_range for f in self.fits]
 
+    def correlation_times(self) -> list[float | None]:
+        """The Gauss–Markov term's correlation time T_c per axis, s (None: no hump)."""
+        return [f.terms[GAUSS_MARKOV].correlation_time_s for f in self.fits]
+
 
 @dataclass
 class DriftResult:
@@ -191,6 +196,10 @@ class DriftResult:
                 if bounded:
                     notes.append(f"{key}_{field_}: an upper bound — the curve does not resolve "
                                  f"it on {', '.join(bounded)} (record longer)")
+            hump = gauss_markov_text(name, s)
+            if hump:
+                notes.append(f"{key}: {hump}, which Kalibr's model (white noise and random "
+                             "walk) does not hold: the noise density is the white term alone")
         out["update_rate"] = self.rate_hz
         out["notes"] = notes
         return out
@@ -203,7 +212,8 @@ class DriftResult:
             rw = s.term("random_walk")
             out[name] = {
                 "units": {"mean": u, "noise_density": ud, "random_walk": ur,
-                          "bias_instability": u},
+                          "bias_instability": u, "gauss_markov_sigma": u,
+                          "gauss_markov_tau_c_s": "s"},
                 "mean": s.mean.tolist(),
                 "std": s.std.tolist(),
                 "clipped_mean": s.clipped_mean.tolist(),
@@ -213,6 +223,8 @@ class DriftResult:
                 "bias_instability": s.term("bias_instability"),
                 "quantization": s.term("quantization"),
                 "rate_ramp": s.term("rate_ramp"),
+                "gauss_markov_sigma": s.term(GAUSS_MARKOV),
+                "gauss_markov_tau_c_s": s.correlation_times(),
                 "tau_ranges_s": {k: s.ranges(k) for k in
                                  ("white", "random_walk", "bias_instability", "quantization")},
                 "noise_terms": [_terms_json(f) for f in s.fits],
@@ -251,16 +263,34 @@ class DriftResult:
 
 def _terms_json(f: NoiseFit) -> dict:
     """One axis' noise model: the chosen terms, and each term's value, confidence interval,
-    τ range, upper bound (when not resolved) and a note."""
+    τ range, upper bound (when not resolved) and a note; the Gauss–Markov term also its
+    correlation time and that one's interval."""
+    terms = {}
+    for k, t in f.terms.items():
+        terms[k] = {"value": t.value, "ci68": None if t.ci is None else list(t.ci),
+                    "tau_range_s": None if t.tau_range is None else list(t.tau_range),
+                    "upper_bound": t.upper_bound, "note": t.note}
+        if k == GAUSS_MARKOV:
+            terms[k].update(tau_c_s=t.correlation_time_s,
+                            tau_c_ci68=None if t.correlation_time_ci is None
+                            else list(t.correlation_time_ci))
     return {
         "chosen": list(f.chosen),
         "criterion_bic": f.criterion,
         "tau_correlation_factor": f.kappa,
-        "terms": {k: {"value": t.value, "ci68": None if t.ci is None else list(t.ci),
-                      "tau_range_s": None if t.tau_range is None else list(t.tau_range),
-                      "upper_bound": t.upper_bound, "note": t.note}
-                  for k, t in f.terms.items()},
+        "terms": terms,
     }
+
+
+def gauss_markov_text(name: str, s: SensorDrift) -> str:
+    """A few words naming a sensor's Gauss–Markov hump per axis ("" when no axis has one):
+    its σ and correlation time."""
+    unit = UNITS[name][0]
+    parts = [f"{axis} σ {f.terms[GAUSS_MARKOV].value:.3g} {unit}, τc "
+             f"{f.terms[GAUSS_MARKOV].correlation_time_s:.3g} s"
+             for axis, f in zip("xyz", s.fits, strict=True)
+             if f.terms[GAUSS_MARKOV].value is not None]
+    return ("a Gauss–Markov bias (" + "; ".join(parts) + ")") if parts else ""
 
 
 def _series(data: ImuData, x: np.ndarray, clip: ClipSettings):

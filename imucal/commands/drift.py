@@ -141,6 +141,14 @@ def _print(r) -> None:
             else:
                 cells = [_fmt(v, scale, fmt) for v in getattr(s, key).tolist()]
             t.add_row(label, *cells)
+        if any(v is not None for v in s.term("gauss_markov")):
+            scale, fmt = rows[name][4][2], rows[name][4][3]
+            unit = "deg/h" if name == "gyro" else "µg"
+            t.add_row(f"Gauss–Markov bias σ, {unit} (τc)",
+                      *[_term_cell(f.terms["gauss_markov"], scale, fmt)
+                        + ("" if f.terms["gauss_markov"].value is None else
+                           f" ({f.terms['gauss_markov'].correlation_time_s:.3g} s)")
+                        for f in s.fits])
         if s.temp_slope is not None:
             t.add_row("per °C (R²)", *[f"{v * rows[name][0][2]:.4f} ({r2:.2f})"
                                        for v, r2 in zip(s.temp_slope, s.temp_r2, strict=True)])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -78,6 +79,13 @@ def simulate_cmd(
     scale_tempco: Annotated[float, typer.Option(
         help="warm-up: half-width of the scale factors' temperature coefficient, ppm/°C.")]
     = 0.0,
+    gyro_gm: Annotated[tuple[float, float] | None, typer.Option(
+        help="A first-order Gauss–Markov bias on each gyro axis: its σ (deg/s) and "
+        "correlation time (s), e.g. --gyro-gm 0.1 0.2 (default: none).",
+        show_default=False)] = None,
+    accel_gm: Annotated[tuple[float, float] | None, typer.Option(
+        help="The same on each accelerometer axis: σ (mg) and correlation time (s).",
+        show_default=False)] = None,
     compression: CompressionOption = None,
     layout: LayoutOption = Layout.BLOCKS,
     ros_imu: RosImuFlag = False,
@@ -100,12 +108,22 @@ def simulate_cmd(
     from imucal.sim.simulator import SimSettings, WarmupSettings, simulate
 
     scenario_name = Scenario(scenario).value
+    from dataclasses import replace
+
+    from imucal.mpu6050 import G0
+    from imucal.sim.sensor_model import DEFAULT_NOISE
+
+    noise = DEFAULT_NOISE
+    if gyro_gm is not None:
+        noise = replace(noise, gyro_gm_sigma=math.radians(gyro_gm[0]), gyro_gm_tau_s=gyro_gm[1])
+    if accel_gm is not None:
+        noise = replace(noise, accel_gm_sigma=accel_gm[0] * 1e-3 * G0, accel_gm_tau_s=accel_gm[1])
 
     settings = SimSettings(
         scenario=scenario_name, seed=seed, rate_hz=rate, duration_s=duration, poses=poses,
         samples_per_pose=samples_per_pose, dlpf_cfg=dlpf, accel_range_g=accel_range,
         gyro_range_dps=gyro_range, latitude_deg=latitude, gaps=gaps, errors=not ideal,
-        vibration_g=vibration_g, motor_hz=motor_hz,
+        vibration_g=vibration_g, motor_hz=motor_hz, noise=noise,
         warmup=WarmupSettings(start_c=temp_from, end_c=temp_to, run=run,
                               scale_tempco_ppm_per_c=scale_tempco),
     )

@@ -111,6 +111,13 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
             rng = sd.ranges(term)
             rows.append([f"{name} {label}"] + [_f(v, "%.3e") for v in vals]
                         + ["; ".join("—" if r is None else f"{r[0]:.3g}–{r[1]:.3g} s" for r in rng)])
+        if any(v is not None for v in sd.term("gauss_markov")):  # a hump the fit shows
+            rows.append([f"{name} Gauss–Markov σ (τc)"]
+                        + [_f(v, "%.3e") + ("" if c is None else f" ({c:.3g} s)")
+                           for v, c in zip(sd.term("gauss_markov"), sd.correlation_times(),
+                                           strict=True)]
+                        + ["; ".join("—" if r is None else f"{r[0]:.3g}–{r[1]:.3g} s"
+                                     for r in sd.ranges("gauss_markov"))])
     s.plots(svgs)
     s.table(["parameter (SI units)", "x", "y", "z", "τ range used"], rows)
     k = result.kalibr()

@@ -2,9 +2,10 @@
 tolerances, noise at the datasheet densities, bias random walk and temperature dependence.
 
 Measured (before the DLPF and quantisation), in SI units, sensor frame:
-    accel = T_a · f + b_a + c_a·(temp − temp_ref) + rw_a(t) + white noise
-    gyro  = T_g · ω + b_g + c_g·(temp − temp_ref) + rw_g(t) + white noise
-with T = diag(1 + s) + cross-axis terms. The calibration that undoes it in the project's
+    accel = T_a · f + b_a + c_a·(temp − temp_ref) + rw_a(t) [+ gm_a(t)] + white noise
+    gyro  = T_g · ω + b_g + c_g·(temp − temp_ref) + rw_g(t) [+ gm_g(t)] + white noise
+with T = diag(1 + s) + cross-axis terms, and gm an optional first-order Gauss–Markov bias
+(σ, correlation time; none by default). The calibration that undoes it in the project's
 convention ``corrected = matrix @ (measured − bias)`` is matrix = T⁻¹, bias = b.
 """
 
@@ -15,6 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from imucal.errors import ImucalError
 from imucal.mpu6050 import ACCEL_NOISE_DENSITY_UG, G0, GYRO_NOISE_DENSITY_DPS
 
 
@@ -47,6 +49,32 @@ class NoiseSettings:
     """Bias random walk, m/s³/√Hz."""
     gyro_random_walk: float = 2.0e-5
     """Bias random walk, rad/s²/√Hz."""
+    accel_gm_sigma: float = 0.0
+    """A first-order Gauss–Markov bias on each accelerometer axis: its stationary σ, m/s²
+    (0: none)."""
+    accel_gm_tau_s: float = 0.0
+    """Its correlation time, s."""
+    gyro_gm_sigma: float = 0.0
+    """The same on each gyro axis, rad/s (0: none)."""
+    gyro_gm_tau_s: float = 0.0
+    """Its correlation time, s."""
+
+    def __post_init__(self) -> None:
+        for name in ("accel", "gyro"):
+            sigma, tau = getattr(self, f"{name}_gm_sigma"), getattr(self, f"{name}_gm_tau_s")
+            if not (math.isfinite(sigma) and sigma >= 0 and math.isfinite(tau) and tau >= 0) \
+                    or (sigma > 0 and tau <= 0):
+                raise ImucalError(f"the {name} Gauss–Markov bias needs σ ≥ 0 and, when σ > 0, "
+                                  f"a correlation time > 0 s (got σ {sigma:g}, τc {tau:g} s)")
+
+    def as_truth(self) -> dict:
+        """The settings for a session's truth: the Gauss–Markov fields only when that bias is
+        simulated (a session without one records what it always did)."""
+        d = asdict(self)
+        for name in ("accel", "gyro"):
+            if not d[f"{name}_gm_sigma"]:
+                del d[f"{name}_gm_sigma"], d[f"{name}_gm_tau_s"]
+        return d
 
 
 DEFAULT_NOISE = NoiseSettings()
@@ -98,6 +126,39 @@ class SensorErrors:
 def white_sigma(density: float, internal_rate_hz: float) -> float:
     """Per-sample σ of white noise with the given density at the given rate: density·√rate."""
     return density * math.sqrt(internal_rate_hz)
+
+
+class GaussMarkov:
+    """A first-order Gauss–Markov process on three axes, exact at its sample spacing:
+    x[k+1] = a·x[k] + σ·√(1 − a²)·w[k], a = e^(−dt/T_c), started from its stationary
+    distribution; block by block, its state carried across blocks."""
+
+    def __init__(self, rng: np.random.Generator, sigma: float, corr_s: float, dt: float):
+        self.sigma, self.a = sigma, math.exp(-dt / corr_s)
+        self.state = rng.standard_normal(3) * sigma
+
+    def steps(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """The next n×3 values."""
+        from scipy import signal
+
+        drive = rng.standard_normal((n, 3)) * (self.sigma * math.sqrt(1.0 - self.a**2))
+        out, _ = signal.lfilter([1.0], [1.0, -self.a], drive, axis=0,
+                                 zi=(self.a * self.state)[None, :])
+        self.state = out[-1]
+        return out
+
+
+def gauss_markov_reference(rng: np.random.Generator, sigma: float, corr_s: float, dt: float,
+                           n: int) -> np.ndarray:
+    """:class:`GaussMarkov`'s first n values by the plain recursion (the same draws)."""
+    a = math.exp(-dt / corr_s)
+    x = rng.standard_normal(3) * sigma
+    drive = rng.standard_normal((n, 3)) * (sigma * math.sqrt(1.0 - a**2))
+    out = np.empty((n, 3))
+    for k in range(n):
+        x = a * x + drive[k]
+        out[k] = x
+    return out
 
 
 def random_walk_steps(rng, density: float, n: int, dt: float) -> np.ndarray:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from datetime import datetime
 from pathlib import Path
 
@@ -35,6 +35,7 @@ from imucal.sim.scenarios import SCENARIOS
 from imucal.sim.sensor_model import (
     DATASHEET_TOLERANCES,
     DEFAULT_NOISE,
+    GaussMarkov,
     NoiseSettings,
     SensorErrors,
     random_walk_steps,
@@ -572,7 +573,7 @@ class Simulation:
             "sample_clock_error": self.clock_error,
             "true_rate_hz": self.true_rate,
             "temp_ref_c": s.temp_ref_c,
-            "noise": asdict(s.noise),
+            "noise": s.noise.as_truth(),
             "noise_effective": self.effective_noise(),
             "dlpf_cfg": s.dlpf_cfg,
             "frames": "omega on /imucal/truth is relative to the world (ENU) frame; the gyro "
@@ -647,6 +648,11 @@ class Simulation:
         sig_g = white_sigma(s.noise.gyro_noise_density, INTERNAL_RATE_HZ)
         rw_a = np.zeros(3)
         rw_g = np.zeros(3)
+        # drawn only when simulated: a session without one keeps its random stream
+        gm_a = GaussMarkov(rng, s.noise.accel_gm_sigma, s.noise.accel_gm_tau_s, dt_int) \
+            if s.noise.accel_gm_sigma > 0 else None
+        gm_g = GaussMarkov(rng, s.noise.gyro_gm_sigma, s.noise.gyro_gm_tau_s, dt_int) \
+            if s.noise.gyro_gm_sigma > 0 else None
         for k0 in range(0, n_int, BLOCK):
             k = np.arange(k0, min(k0 + BLOCK, n_int))
             t = k * dt_int
@@ -671,6 +677,10 @@ class Simulation:
                 acc, gyr = self._warmup_sensor(f, w, dtemp)
                 acc += ba
                 gyr += bg
+            if gm_a is not None:
+                acc += gm_a.steps(rng, len(k))
+            if gm_g is not None:
+                gyr += gm_g.steps(rng, len(k))
             acc += rng.standard_normal(acc.shape) * sig_a
             gyr += rng.standard_normal(gyr.shape) * sig_g
             yield k, SensedBlock(t, m.q, m.omega, temp, acc, gyr)
