@@ -267,3 +267,16 @@ def broad_trial(path: str) -> tuple:
     n = len(m["imu_acc"])
     return ImuData(t=np.arange(n) / fs, accel=m["imu_acc"], gyro=m["imu_gyr"], temp=None,
                    rate_hz=fs, source="broad", name=path), m
+
+
+def broad_longest_rest(path):
+    """A BROAD trial's longest rest (the samples its ``movement`` marks still) as ImuData,
+    its time from 0 at the trial's rate."""
+    from dataclasses import replace
+
+    data, m = broad_trial(str(path))
+    rest = ~m["movement"].ravel().astype(bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, rest.astype(int), 0]))
+    s, e = max(zip(edges[::2], edges[1::2], strict=True), key=lambda r: r[1] - r[0])
+    return replace(data, t=data.t[: e - s], accel=np.ascontiguousarray(data.accel[s:e]),
+                   gyro=np.ascontiguousarray(data.gyro[s:e]), name=Path(path).stem)

@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, run_here
+from conftest import SHARED_DATA, broad_longest_rest, run_here
 
 from imucal.algo import allan
 from imucal.algo import noise_model as nm
@@ -153,18 +153,7 @@ def test_a_real_sensors_vibration_bump_is_no_gauss_markov_hump():
     over two decades: a vibration's peak, not a Gauss–Markov process, whose σ²τ never falls).
     A Gauss–Markov term fits it better than the power laws at short τ but lies 1.5–3× above
     the curve past it: it is refused, and the fit is the one without the term."""
-    import scipy.io as sio
-
-    from imucal.io.imu_data import ImuData
-
-    m = sio.loadmat(BROAD_09)
-    fs = float(m["sampling_rate"].item())
-    rest = ~m["movement"].ravel().astype(bool)
-    edges = np.flatnonzero(np.diff(np.r_[0, rest.astype(int), 0]))
-    s, e = max(zip(edges[::2], edges[1::2], strict=True), key=lambda r: r[1] - r[0])
-    data = ImuData(t=np.arange(e - s) / fs, accel=np.ascontiguousarray(m["imu_acc"][s:e]),
-                   gyro=np.ascontiguousarray(m["imu_gyr"][s:e]), temp=None, rate_hz=fs,
-                   source="broad", name=BROAD_09.stem)
+    data = broad_longest_rest(BROAD_09)
     gyro = drift(data).sensors["gyro"]
     assert gyro.term("gauss_markov") == [None] * 3
     assert "past it lies" in gyro.fits[1].terms["gauss_markov"].note

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, assert_one_line_error, make_session, run_here
+from conftest import SHARED_DATA, assert_one_line_error, broad_longest_rest, make_session, run_here
 from scipy import signal
 
 from imucal import mpu6050
@@ -240,18 +240,7 @@ def test_a_real_sensors_rest_gets_one_white_noise_and_no_bias_instability():
     records: its gyro's Allan curve rises to a peak at ≈ 35 ms. Fitted from one sample, x and
     y got "bias instabilities" of 680 and 410 deg/h and white-noise bounds 14× the z axis'
     density; past the peak the three axes agree and no flat term is claimed."""
-    import scipy.io as sio
-
-    from imucal.io.imu_data import ImuData
-
-    m = sio.loadmat(BROAD_TRIAL)
-    fs = float(m["sampling_rate"].item())
-    rest = ~m["movement"].ravel().astype(bool)
-    edges = np.flatnonzero(np.diff(np.r_[0, rest.astype(int), 0]))
-    s, e = max(zip(edges[::2], edges[1::2], strict=True), key=lambda r: r[1] - r[0])
-    data = ImuData(t=np.arange(e - s) / fs, accel=np.ascontiguousarray(m["imu_acc"][s:e]),
-                   gyro=np.ascontiguousarray(m["imu_gyr"][s:e]), temp=None, rate_hz=fs,
-                   source="broad", name=BROAD_TRIAL.stem)
+    data = broad_longest_rest(BROAD_TRIAL)
     gyro = drift(data).sensors["gyro"]
     assert gyro.fit_start.source == "adev_peak" and 0.02 < gyro.fit_start.adev_peak_s < 0.06
     assert gyro.term("bias_instability") == [None, None, None]
