@@ -32,6 +32,7 @@ from imucal.analysis.fuse import (
     gap_warning,
     inclination_errors_deg,
     merge_short_pieces,
+    smoother_holes,
 )
 from imucal.analysis.fuse_settings import fuse_settings
 from imucal.io.imu_data import ImuData
@@ -389,6 +390,7 @@ def keep_rows(data: ImuData, keep: np.ndarray) -> ImuData:
 # the gaps stepped over), measured on the sample flight thinned as in each test
 LOSSY_BEFORE_DEG = {"quaternion": 61.13, "vqf": 30.47, "vqf-offline": 29.47, "smoother": 5.06}
 EVERY_SECOND_BEFORE_DEG = {"quaternion": 2.52, "vqf-offline": 2.65, "smoother": 7.05}
+"""(the smoother: 4.50° after a5c8cbc, 2.26° with the holes filled)"""
 
 
 @pytest.mark.parametrize("method", ["quaternion", "vqf", "vqf-offline", "smoother"])
@@ -418,3 +420,37 @@ def test_a_dropout_every_second_after_a_still_start(flight, method):
     if method == "smoother":  # the bias learnt, within 1 deg/s of the gap-free smoother's
         whole = fuse(flight, fuse_settings(method))
         assert np.allclose(np.degrees(r.bias[-1]), np.degrees(whole.bias[-1]), atol=1.0)
+        # findings R6-4: the holes (60 ms) are filled and smoothed across, so the bias and
+        # its σ are learnt as without them (σ 0.44 deg/s, the prior's, and 4.50° before;
+        # 2.27° gap-free, σ 0.023 deg/s)
+        assert r.bias_sigma is not None and whole.bias_sigma is not None
+        assert np.all(r.bias_sigma[-1] < 2.0 * whole.bias_sigma[-1]), np.degrees(
+            r.bias_sigma[-1])
+        assert got < 1.1 * rmse(whole, flight.truth_q), got
+
+
+def test_smoother_holes_are_the_intervals_over_the_step_cap_up_to_the_fill_limit():
+    t = np.arange(100) * 0.005
+    t[40:] += 0.06   # a 65 ms interval: filled (12 periods)
+    t[70:] += 0.2    # a 205 ms one: a gap the smoother splits at
+    t[90:] += 0.003  # an 8 ms one (under the step cap): stepped over, as before
+    rows, periods, where = smoother_holes(t, 200.0)
+    assert rows.tolist() == [40] and periods.tolist() == [13]
+    assert where[39] == 39 and where[40] == 52 and where[-1] == 111
+    assert smoother_holes(np.arange(100) * 0.005, 200.0) is None
+
+
+def test_a_tiny_piece_between_two_gaps_hands_on_the_bias_before_it(flight):
+    """A 2-sample piece between two 0.2 s gaps in the middle of the sample flight (≈ 15 deg/s
+    of bias): it learns no bias (σ infinite), and the piece after it started from its own
+    prior, zero: 17.6° where 2.27° without the gaps. Now it starts from the bias before the
+    tiny piece, its σ grown since."""
+    m = flight.n // 2
+    keep = np.ones(flight.n, bool)
+    keep[m:m + 40] = keep[m + 42:m + 82] = False
+    holed = keep_rows(flight, keep)
+    assert holed.truth_q is not None and flight.truth_q is not None
+    r = fuse(holed, fuse_settings("smoother"))
+    whole = fuse(flight, fuse_settings("smoother"))
+    assert np.allclose(np.degrees(r.bias[-1]), np.degrees(whole.bias[-1]), atol=0.1)
+    assert rmse(r, holed.truth_q) < 1.15 * rmse(whole, flight.truth_q)

@@ -48,7 +48,7 @@ from imucal.algo.attitude.quaternion_filter import (
 )
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, start_in_motion, tilt_quaternion
-from imucal.algo.attitude.vqf_wrapper import vqf_run
+from imucal.algo.attitude.vqf_wrapper import fill_holes, vqf_run
 from imucal.analysis.fuse_settings import (
     DEFAULT_FUSE,
     FUSE_TYPES,
@@ -481,6 +481,64 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     rest_sigma = np.zeros(3)
     b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
     settings = SmootherSettings(tau_s=s.tau_s, bias=QuaternionFilterSettings(gravity_mps2=g_rest))
+    holes = smoother_holes(t, fs)
+    temp = data.temp
+    if holes is None:
+        q, bq, sigma, b_rest = _smoothed(g, a, t, fs, temp, settings, b_rest, b_first, notes,
+                                         bias_rows)
+    else:  # smoothed on the short holes filled, its results at the samples' rows
+        h_rows, h_periods, where = holes
+        q, bq, sigma, b_rest = _smoothed(
+            fill_holes(g, h_rows, h_periods)[0], fill_holes(a, h_rows, h_periods)[0],
+            fill_holes(t[:, None], h_rows, h_periods)[0][:, 0], fs,
+            None if temp is None else fill_holes(np.asarray(temp, float)[:, None], h_rows,
+                                                 h_periods)[0][:, 0],
+            settings, b_rest, b_first, notes, None if bias_rows is None else where[bias_rows])
+        notes.append(f"{len(h_rows)} hole(s) of up to {SMOOTH_FILL_MAX_S:g} s in the samples "
+                     "filled by interpolation: the smoother runs across them")
+        q = q[where]
+        if bias_rows is None:
+            bq, sigma = bq[where], sigma[where]
+    return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
+                                      _calibration_check(data, b_first), bias_rows=bias_rows),
+                           data, b_rest, b_first is not None, rest_sigma)
+
+
+SMOOTH_FILL_MAX_S = 0.1
+"""The longest hole in the samples (an interval over :func:`step_cap`) the smoother fills by
+interpolation and runs across, s; a longer one splits it into pieces (:func:`_smooth_pieces`).
+A dropout of a few samples every second (a USB-serial link's, findings R6-4: 12 samples every
+200) left pieces too short for any to learn the bias or the tilt, 4.9° where 2.1° without
+the dropouts; a rate interpolated over 0.1 s of a flight's manoeuvres is off by a fraction of
+a degree, which the accelerometer then corrects. BROAD trial 06's 0.32 s hole in a fast
+hand-held rotation is beyond it: stepped over, it cost 0.61° → 4.67°."""
+
+
+def smoother_holes(t: np.ndarray, rate_hz: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The holes the smoother fills (:data:`SMOOTH_FILL_MAX_S`): the rows that follow them and
+    how many sample periods (the median interval) each spans (:func:`fill_holes`' arguments),
+    and where the samples are among the filled rows (N); None without one."""
+    if len(t) < 3:
+        return None
+    dt = np.diff(t)
+    k = np.flatnonzero((dt > step_cap(rate_hz)) & (dt <= SMOOTH_FILL_MAX_S))
+    if not len(k):
+        return None
+    periods = np.maximum(np.rint(dt[k] / float(np.median(dt))), 1).astype(np.int64)
+    extra = np.zeros(len(t), np.int64)
+    extra[k + 1] = periods - 1
+    return k + 1, periods, np.arange(len(t)) + np.cumsum(extra)
+
+
+def _smoothed(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float, temp: np.ndarray | None,
+              settings: SmootherSettings, b_rest: np.ndarray | None,
+              b_first: np.ndarray | None, notes: list[str], bias_rows: np.ndarray | None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """The smoother's attitude, bias and σ (the bias at ``bias_rows`` only when given), in
+    pieces between the gaps (:func:`_smooth_pieces`) when there are any, and the bias removed
+    first and not added back: ``b_rest``, or, when the recording starts still but its first
+    piece does not, the first rest's ``b_first``."""
     pieces = merge_short_pieces(gap_pieces(t, step_cap(fs)), SMOOTH_PIECE_MIN_ROWS)
     if (b_rest is None and b_first is not None and len(pieces) > 1
             and still_start(g[pieces[0]], a[pieces[0]], fs, 1.0) is None):
@@ -489,20 +547,19 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
         # deg/s against 18 on simulated flight seed 3), so the first rest's is removed
         b_rest = b_first
     g_in = g if b_rest is None else g - b_rest
-    pieces = _turn_merged_pieces(pieces, g_in, a, t, s.tau_s, g_rest, settings.bias,
+    pieces = _turn_merged_pieces(pieces, g_in, a, t, settings.tau_s,
+                                 settings.bias.gravity_mps2, settings.bias,
                                  b_first if b_rest is None else None)
     if len(pieces) == 1:  # the bias at bias_rows only (48 B per sample; issue 19 item 5)
-        q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=data.temp,
+        q, bq, sigma = smooth(g_in, a, t, fs, settings, with_sigma=True, temp=temp,
                               bias_rows=bias_rows)
     else:  # each gap-free piece alone, the bias carried across the gaps
-        q, bq, sigma = _smooth_pieces(g_in, a, t, fs, settings, data.temp, pieces)
+        q, bq, sigma = _smooth_pieces(g_in, a, t, fs, settings, temp, pieces)
         notes.append(_pieces_note(len(pieces), fs))
         if bias_rows is not None:
             bq, sigma = bq[bias_rows], sigma[bias_rows]
     del g_in
-    return _with_rest_bias(FuseResult("smoother", q, bq, notes, sigma,
-                                      _calibration_check(data, b_first), bias_rows=bias_rows),
-                           data, b_rest, b_first is not None, rest_sigma)
+    return q, bq, sigma, b_rest
 
 
 def _turn_merged_pieces(pieces: list[slice], g: np.ndarray, a: np.ndarray, t: np.ndarray,
@@ -647,17 +704,19 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
     q, bq, sigma = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
     qs = settings.bias
     walk = bias_random_walk_rad_s(qs.bias_sigma_motion_dps, qs.bias_forgetting_s)
+    last = -1  # the last row whose bias is known (σ finite)
     for p in pieces:
         k = p.start
         gp, s_p, b_c = g[p], settings, None
-        # a piece before too short to estimate a bias (under 3 samples: σ infinite, nothing
-        # learnt; PX4's sample_log_small has one sample before a 0.16 s gap) hands over
-        # nothing: this piece starts from its own prior, as the first does (fuse merges
-        # pieces under SMOOTH_PIECE_MIN_ROWS into a neighbour before they get here)
-        carry = bool(k) and bool(np.all(np.isfinite(sigma[k - 1])))
-        if carry:
-            b_c = bq[k - 1]
-            s_c = carried_sigma(sigma[k - 1], float(t[k] - t[k - 1]), walk)
+        # a piece too short to estimate a bias (under 3 samples: σ infinite, nothing learnt;
+        # PX4's sample_log_small has one sample before a 0.16 s gap) hands over nothing: the
+        # next starts from the bias before it, its σ grown since (a flight with 60 dropouts
+        # lost the board's 15 deg/s there: 15–40° over the next 12 s), or from its own prior
+        # when there is none, as the first does (fuse merges pieces under
+        # SMOOTH_PIECE_MIN_ROWS into a neighbour before they get here)
+        if last >= 0:
+            b_c = bq[last]
+            s_c = carried_sigma(sigma[last], float(t[k] - t[last]), walk)
             gp = gp - b_c
             s_p = replace(settings, bias=replace(qs, bias_sigma_init_dps=math.degrees(
                 float(s_c.max()))))
@@ -665,6 +724,8 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
                                        temp=None if temp is None else temp[p])
         if b_c is not None:
             bq[p] += b_c
+        if np.all(np.isfinite(sigma[p.stop - 1])):
+            last = p.stop - 1
         if k:
             hold_heading(q[p], yaw_rad(q[k - 1]))
     return q, bq, sigma
