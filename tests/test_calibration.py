@@ -817,3 +817,56 @@ def _gyro_bias_again(d, r):
     ups = [(iv.accel_mean - r.accel_bias) @ r.accel_matrix.T for iv in r.intervals]
     return gyro_bias([d.gyro[iv.start:iv.stop] for iv in r.intervals],
                      [u / np.linalg.norm(u) for u in ups], 50.45)
+
+
+@needs_shared
+def test_six_position_method_uses_the_ferraris_full_turns(tmp_path):
+    """--method six (the Ferraris session's six axis poses in the closed form) calibrates the
+    gyro from every still pose and the moves between them, its three 360° turns included — as
+    the multi-position method does — instead of the six poses' 5 moves (bias only, before):
+    each turn closes within 2σ (the matrix' σ and the assumed 1° return), the diagonal agrees
+    with the Ferraris method's own (the turns alone) within 2σ, and gyro.calibrated says so."""
+    df = pd.read_csv(FERRARIS / "example_ferraris_session.csv")
+    regions = json.loads((FERRARIS / "example_ferraris_session_list.json").read_text())
+    csv = tmp_path / "ferraris.csv"
+    t = (df.n_samples / 102.4).to_numpy()
+    pd.DataFrame({"t": t, "ax": df.acc_x, "ay": df.acc_y, "az": df.acc_z,
+                  "gx": df.gyr_x, "gy": df.gyr_y, "gz": df.gyr_z}).to_csv(csv, index=False)
+    out = json.loads(run_here("calibrate", csv, "--gyro-unit", "dps", "--method", "six",
+                              "--json").stdout)
+    gyro = out["gyro"]
+    assert out["accel"]["method"] == "six"
+    assert gyro["calibrated"] == ["bias", "scale", "misalignment"]
+    assert "all 14 still poses" in gyro["reason"] and "3 of them closed full turns" in \
+        gyro["reason"]
+    assert len(out["static_intervals"]["intervals"]) == 6  # the accelerometer's six
+    turns = gyro["closed_turns"]
+    for name, tr in zip(("x_rot", "y_rot", "z_rot"), turns, strict=True):
+        assert abs(tr["start"] - regions[name]["start"]) < 5
+        assert abs(tr["closure_deg"]) < 2 * math.hypot(tr["closure_sigma_deg"], 1.0), tr
+    m, ms = np.array(gyro["matrix"]), np.array(gyro["matrix_sigma"])
+    gyr = df[["gyr_x", "gyr_y", "gyr_z"]].to_numpy()
+    cols = []
+    for j, name in enumerate(("x_rot", "y_rot", "z_rot")):
+        a, b = regions[name]["start"], regions[name]["end"]
+        turned = np.trapezoid(gyr[a:b + 1] - np.degrees(gyro["bias"]), t[a:b + 1], axis=0)
+        cols.append(turned / (360.0 * np.sign(turned[j])))
+    m_ferraris = np.linalg.inv(np.column_stack(cols))
+    z = (np.diag(m) - np.diag(m_ferraris)) / np.hypot(np.diag(ms), 1.0 / 360.0)
+    assert np.abs(z).max() < 2.0, z
+
+
+def test_gyro_not_calibrated_is_said_so(tmp_path):
+    """Six poses and their 5 moves do not determine the gyro matrix: the JSON says the bias
+    alone was calibrated (gyro.calibrated, the reason counting the moves in time order) and
+    the human table says "not calibrated" instead of a 0.000 % scale error."""
+    path = ROOT / "sample_logs" / "six_position.mcap"
+    out = json.loads(run_here("calibrate", path, "--json").stdout)
+    assert out["gyro"]["calibrated"] == ["bias"] and out["gyro"]["matrix_sigma"] is None
+    assert out["gyro"]["reason"].startswith("5 rotations between poses")
+    human = run_here("calibrate", path).stdout
+    assert "not calibrated" in human and "scale error, %" in human
+    assert "0.000" not in human.split("gyroscope")[1]
+    multi = json.loads(run_here("calibrate", ROOT / "sample_logs" / "multi_position.mcap",
+                                "--json").stdout)
+    assert multi["gyro"]["calibrated"] == ["bias", "scale", "misalignment"]

@@ -558,6 +558,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
     advice: list[str] = []
     candidates: dict = {}
     accel_model = 9
+    gyro_ivs = ivs  # every still pose, in time order: the gyro's bias and rotations
     if method == "six":
         if not have_six:
             missing = [o for o in sp.ORIENTATIONS if o not in six_means]
@@ -609,11 +610,15 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
                         "mean) and their 1σ includes the drift seen between poses; let the "
                         "sensor warm up first for a steadier result")
 
-    ups_g = [(iv.accel_mean - bias) @ matrix.T for iv in ivs]
+    ups_g = [(iv.accel_mean - bias) @ matrix.T for iv in gyro_ivs]
     up_dirs = [u / np.linalg.norm(u) for u in ups_g]
     if accel_only:
         raise _AccelPartPassed
-    gb, gyro = _gyro_part(data, ivs, up_dirs, settings, warnings, g)
+    gb, gyro = _gyro_part(data, gyro_ivs, up_dirs, settings, warnings, g)
+    if len(gyro_ivs) > len(ivs):  # six-position: the closed form took six of the poses
+        gyro["reason"] = (f"the gyro from all {len(gyro_ivs)} still poses (the "
+                          f"accelerometer's closed form took the six axis poses); "
+                          f"{gyro['reason']}")
     return CalibrationResult(
         method=method, gravity=g, gravity_source=g_source, intervals=ivs,
         interval_source=iv_source, multiplier=mult, accel_bias=bias, accel_matrix=matrix,

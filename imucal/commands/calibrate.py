@@ -211,11 +211,14 @@ def _print_table(r, obj: dict) -> None:
     gt.add_row("bias, deg/s", *[_pm(math.degrees(r.gyro_bias[i]),
                                     math.degrees(r.gyro_bias_sigma[i]), "%.4f") for i in range(3)])
     gs = np.asarray(obj["gyro"]["scale"])
-    gt.add_row("scale error, %", *[f"{(v - 1) * 100:.3f}" for v in gs])
+    fitted = "scale" in obj["gyro"]["calibrated"]
+    gt.add_row("scale error, %", *[f"{(v - 1) * 100:.3f}" if fitted else "not calibrated"
+                                   for v in gs])
     console.print(gt)
     er = {"none": "not removed (give --latitude)", "vertical": "vertical part removed",
           "full": "removed (vertical and horizontal)"}[r.earth_rate]
-    console.print(f"  gyro: {r.gyro_method}; Earth rate {er}"
+    kept = "" if fitted else " — scale and misalignment not calibrated (the matrix is the identity)"
+    console.print(f"  gyro: {r.gyro_method}{kept}; Earth rate {er}"
                   + (f" ({r.gyro_reason})" if r.gyro_reason else ""))
     g_sens = obj["gyro"].get("g_sensitivity")
     if g_sens is not None:  # rad/s per m/s² → deg/s per g, the datasheets' unit

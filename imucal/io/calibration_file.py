@@ -196,6 +196,8 @@ def to_json(cal: Calibration) -> dict[str, Any]:
         else np.asarray(d.gyro_matrix_sigma).reshape(3, 3).tolist(),
         "scale": gyro_scale.tolist(),
         "method": d.gyro_method,
+        "calibrated": ["bias"] if d.gyro_matrix_sigma is None
+        else ["bias", "scale", "misalignment"],
         "earth_rate_removed": d.earth_rate_removed,
         "rotation_residual_rms": d.gyro_rotation_residual_rms_rads,
         "reason": d.gyro_reason,
