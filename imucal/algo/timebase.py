@@ -82,6 +82,19 @@ RATE_CHANGE_HELD = 0.75
 """The share of a block's intervals within :data:`RATE_CHANGE_FRACTION` of its median when
 the block holds one rate (a clock's jitter included); random dropped samples, however many,
 spread the intervals over 1, 2, 3 … periods and never hold this much at one longer interval."""
+RATE_CHANGE_SMALL = 0.03
+"""A smaller change than :data:`RATE_CHANGE_FRACTION` counts where the timestamps resolve it:
+a block whose mean one-period step (its steps within :data:`RATE_CHANGE_FRACTION` of the
+recording's median interval — a dropped sample's longer step left out, a jittering clock's
+both steps in) is this far (relative) from the median block's, and :data:`RATE_CHANGE_SE`
+standard errors of that mean. An MPU-6050's rate is 1 kHz / (1 + SMPLRT_DIV), so one step of
+the divider changes it by 1 / (1 + SMPLRT_DIV): 10 % at 100 Hz, 3 % at 33 Hz. Real recordings
+vary far less from block to block: at most 0.70 % (PX4's sample_appended_multiple.ulg, a 4.0 /
+4.8 ms jitter; 3.2 standard errors), 0.05 % (imu_tk's Xsens capture; 5.2)."""
+RATE_CHANGE_SE = 10.0
+"""Standard errors (each block's: the scatter of its one-period steps over √their count) a
+:data:`RATE_CHANGE_SMALL` change must also exceed: a jittering clock's block means stray by a
+few (its timestamps do not resolve a change of that size), a changed rate by many."""
 RATE_CHANGE_MIN_BLOCKS = 2
 """Consecutive blocks off the rate that make a sustained change (an isolated run of dropped
 samples moves one block's median at most)."""
@@ -105,13 +118,16 @@ class RateChange:
 def rate_changes(t: np.ndarray) -> list[RateChange]:
     """Stretches of ``t`` (strictly increasing, s) where the median sample interval of
     :data:`RATE_BLOCK_STEPS`-step blocks differs from the whole recording's by more than
-    :data:`RATE_CHANGE_FRACTION`, for at least :data:`RATE_CHANGE_MIN_BLOCKS` blocks in a row:
-    a sample rate that changes mid-way (200 Hz, then 100 Hz), which a gap count would read as
-    a dropped sample at every step of the slower part. A block counts only when
-    :data:`RATE_CHANGE_HELD` of its intervals are near its median: dropped samples, at random
-    or in bursts, give none (a regular pattern, every other sample lost for seconds, is a
-    rate change to the reader and counts). The edges are placed to the step: the split that
-    best separates intervals near one median from those near the other."""
+    :data:`RATE_CHANGE_FRACTION` — or, where the timestamps resolve it, the blocks' mean
+    one-period step from the median block's by more than :data:`RATE_CHANGE_SMALL` — for at
+    least :data:`RATE_CHANGE_MIN_BLOCKS` blocks in a row: a sample rate that changes mid-way
+    (200 Hz, then 100 Hz; 100 Hz, then 111 Hz), which a gap count would read as a dropped
+    sample at every step of the slower part (or not at all, and integrate it at the wrong
+    period). A block counts only when :data:`RATE_CHANGE_HELD` of its intervals are near its
+    median (near the recording's, for the smaller change): dropped samples, at random or in
+    bursts, give none (a regular pattern, every other sample lost for seconds, is a rate change
+    to the reader and counts). The edges are placed to the step: the split that best separates
+    intervals near one median from those near the other."""
     d = np.diff(np.asarray(t, dtype=np.float64))
     b = RATE_BLOCK_STEPS
     nb = d.size // b
@@ -120,24 +136,75 @@ def rate_changes(t: np.ndarray) -> list[RateChange]:
     period = float(np.median(d))
     if not period > 0:
         return []
-    blocks = d[:nb * b].reshape(nb, b)
-    off = _off_rate(blocks, np.median(blocks, axis=1), period)
+    parts = [d[:nb * b].reshape(nb, b)]
     if d.size > nb * b and d.size - nb * b >= b // 2:  # the tail's partial block counts too
-        tail = d[nb * b:][None, :]
-        off = np.append(off, _off_rate(tail, np.median(tail, axis=1), period))
+        parts.append(d[nb * b:][None, :])
+    off = np.concatenate([_off_rate(x, np.median(x, axis=1), period) for x in parts])
+    off |= _off_slightly(parts, period)
     edges = np.diff(np.concatenate([[0], off.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    runs = [(a, z) for a, z in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1),
+                                   strict=True) if z - a >= RATE_CHANGE_MIN_BLOCKS]
+    if not runs:
+        return []
+    rest = np.ones(d.size, bool)
+    for a, z in runs:
+        rest[a * b:z * b] = False
+    if rest.any():  # the recording's rate: its median outside the changes
+        period = float(np.median(d[rest]))
     out = []
-    for a, z in zip(starts, stops, strict=True):
-        if z - a < RATE_CHANGE_MIN_BLOCKS:
-            continue
+    for a, z in runs:
         lo, hi = a * b, min(z * b, d.size)
         other = float(np.median(d[lo:hi]))
-        start = lo if a == 0 else _edge(d, max(0, lo - b), min(d.size, lo + b), period, other)
+        # each edge between the stretch and the block beside it (its own median: a smaller
+        # change may be measured from the other side of the recording's median step)
+        start = lo if a == 0 else _edge(d, max(0, lo - b), min(d.size, lo + b),
+                                        float(np.median(d[lo - b:lo])), other)
         stop = hi if hi >= d.size else _edge(d, max(0, hi - b), min(d.size, hi + b), other,
-                                             period)
+                                             float(np.median(d[hi:hi + b])))
         out.append(RateChange(int(start), int(stop), period, other))
     return out
+
+
+def _off_slightly(parts: list[np.ndarray], period: float) -> np.ndarray:
+    """Per block (the rows of ``parts``, in order): its period read from its span — the time
+    its steps cover over the whole numbers of periods they are nearest (a dropped sample's
+    step counts two), over the steps within :data:`RATE_CHANGE_FRACTION` of such a multiple,
+    when they are :data:`RATE_CHANGE_HELD` of them — is more than :data:`RATE_CHANGE_SMALL`
+    and :data:`RATE_CHANGE_SE` standard errors from the median such block's. A span averages
+    a clock's jitter out (PX4's alternating 4.0 / 4.8 ms steps read 4.4 ms), which a median
+    cannot. The standard error takes each step's scatter about its multiple as its own (the
+    larger reading: stamps jittering about a steady clock scatter the steps, not the span)."""
+    per, se, held = [], [], []
+    for x in parts:
+        n = np.rint(x / period)
+        near = (n >= 1) & (np.abs(x - n * period) <= RATE_CHANGE_FRACTION * period)
+        count = near.sum(axis=1)
+        whole = np.where(near, n, 0.0).sum(axis=1)
+        pb = np.where(near, x, 0.0).sum(axis=1) / np.maximum(whole, 1.0)
+        r = np.where(near, x - n * pb[:, None], 0.0)
+        sd = np.sqrt((r * r).sum(axis=1) / np.maximum(count - 1, 1))
+        per.append(pb)
+        se.append(sd * np.sqrt(count) / np.maximum(whole, 1.0))
+        held.append(count >= RATE_CHANGE_HELD * x.shape[1])
+    pb, s, h = np.concatenate(per), np.concatenate(se), np.concatenate(held)
+    if not h.any():
+        return h
+    ref = _most_common(pb[h], RATE_CHANGE_SMALL, period)
+    dev = np.abs(pb - ref)
+    return h & (dev > RATE_CHANGE_SMALL * ref) & (dev > RATE_CHANGE_SE * s)
+
+
+def _most_common(v: np.ndarray, within: float, period: float) -> float:
+    """The period most blocks share: the median of the values within ``within`` (relative)
+    of the value that has the most others that near (ties: the one nearest ``period``, the
+    recording's median step) — not the median of them all, which two rates of about as many
+    blocks each put on the block where the rate changes, off both."""
+    x = np.sort(v)
+    near = (np.searchsorted(x, x * (1 + within), side="right")
+            - np.searchsorted(x, x * (1 - within), side="left"))
+    best = np.flatnonzero(near == near.max())
+    c = x[best[np.argmin(np.abs(x[best] - period))]]
+    return float(np.median(x[np.abs(x - c) <= within * c]))
 
 
 def _off_rate(blocks: np.ndarray, med: np.ndarray, period: float) -> np.ndarray:
