@@ -88,3 +88,26 @@ def test_quaternion_filter_after_a_tempcal_learns_no_slope_from_noise(tmp_path, 
     assert _yaw_drift_deg(new.q, d.truth_q) <= _yaw_drift_deg(vqf.q, d.truth_q)
     assert inclination_rmse_deg(new.q, d.truth_q) <= 1.02 * inclination_rmse_deg(old.q,
                                                                                  d.truth_q)
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_smoother_after_a_tempcal_learns_no_slope_from_noise(tmp_path, seed):
+    """The smoother (its passes run the quaternion filter, its offline bias the same prior
+    of c) on the drones of the test above: against the truth its worst bias error after
+    10 s is below 0.6 mrad/s and the datasheet bound's (0.53 / 0.58 → 0.45 / 0.56 mrad/s),
+    its yaw drift below half the datasheet bound's (4.46 / 5.11 → 0.30 / 2.06°) and offline
+    VQF's or less (13.2 / 33.2°)."""
+    p = tmp_path / "drone.mcap"
+    simulate(SimSettings(scenario="drone", seed=seed, vibration_g=1.5)).write(p)
+    d, truth = _with_tempcal(p, 0.01, seed)
+    assert d.truth_q is not None
+    wide = dataclasses.replace(d, notes=[n for n in d.notes if n != TEMPERATURE_MODEL_APPLIED])
+    new = fuse(d, fuse_settings("smoother"))
+    old = fuse(wide, fuse_settings("smoother"))
+    off = fuse(d, fuse_settings("vqf-offline"))
+    sel = d.t > d.t[0] + 10.0
+    e_new = float(np.abs(new.bias[sel] - truth[sel]).max())
+    e_old = float(np.abs(old.bias[sel] - truth[sel]).max())
+    y_new, y_old = _yaw_drift_deg(new.q, d.truth_q), _yaw_drift_deg(old.q, d.truth_q)
+    assert e_new < min(e_old, 6e-4) and y_new < 0.5 * y_old, (e_new, e_old, y_new, y_old)
+    assert y_new <= _yaw_drift_deg(off.q, d.truth_q)
