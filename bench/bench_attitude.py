@@ -46,7 +46,10 @@ its offline bias trajectory (the zero-phase integration that gives its heading, 
 its coverage from its bias σ over time (``fuse --json``'s ``gyro_bias`` for the smoother). The
 targets keep the strict "yaw ≤ VQF's yaw"; a separate floor-adjusted count beside it takes
 yaw ≤ max(VQF's yaw, the method's own true-bias floor). A floor is the method's with the true
-bias, not a bound on other methods: VQF can lie below it.
+bias, not a bound on other methods: VQF can lie below it. Beside the yaw target, per scenario,
+the count a filter would reach whose bias is the whole truth until take-off and then held
+(:func:`_held_start_yaw_deg`): what is left is the drift in flight, which VQF does not see
+either — its yaw below such a filter's is its estimate's noise going the drift's way.
 
     python bench/bench_attitude.py --only sim --no-ahrs --seeds 6,7,8,9,10,11   # held out
 """
@@ -406,7 +409,42 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
                         _oracle_smoother_yaw_deg(d, q_true, wb),
                         noise_yaw_sigma_deg(d, rest_s) if rest_s > 0 else float("nan"),
                         *_strapdown_floors(d, q_true, wb))
+        row["held_start"] = _held_start_yaw_deg(d, q_true, wb, fr) if rest_s > 0 else None
     return row
+
+
+def _held_start_yaw_deg(d: ImuData, q_true: np.ndarray, wb: np.ndarray,
+                        rest: tuple[int, int]) -> float:
+    """The quaternion filter's yaw drift given the whole bias ``wb`` exactly until the end of
+    the still start ``rest`` ([0, j) rows) and held at its value there after it: the best any
+    estimator can do that knows the bias perfectly at take-off and learns nothing in flight
+    (where six axes do not observe the vertical axis's drift with the warming sensor's
+    temperature and the rate random walk) — the yaw target beside it."""
+    from imucal.algo.attitude.quaternion_filter import run_quaternion_filter
+    from imucal.algo.attitude.tilt import initial_attitude
+
+    b = wb.copy()
+    b[rest[1]:] = wb[rest[1] - 1]
+    r = run_quaternion_filter(d.gyro, d.accel, d.t, initial_attitude(d.accel, d.rate_hz),
+                              bias=b)
+    return _yaw_drift_deg(r.q, q_true)
+
+
+def _print_held(rows: list[tuple[str, dict]]) -> None:
+    """The count of :func:`_held_start_yaw_deg` at or below VQF's yaw beside the quaternion
+    filter's own."""
+    held = [(n, r["held_start"], r["vqf"][1], r["quaternion"][1]) for n, r in rows
+            if r.get("held_start") is not None]
+    if not held:
+        return
+    print("  the whole bias exact until take-off (the end of the still start), held after it "
+          "(_held_start_yaw_deg: nothing learnt in flight), per scenario: its yaw ≤ VQF's in "
+          "how many cases, against the quaternion filter's count, and the medians:")
+    for kind in dict.fromkeys(x[0].split()[0] for x in held):
+        h, v, q = (np.array([x[i] for x in held if x[0].split()[0] == kind]) for i in (1, 2, 3))
+        print(f"    {kind}: held start {int(np.sum(h <= v))}/{len(h)}, quaternion "
+              f"{int(np.sum(q <= v))}/{len(h)}; median held start {np.median(h):.2f}°, "
+              f"quaternion {np.median(q):.2f}°, VQF {np.median(v):.2f}°")
 
 
 def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
@@ -476,6 +514,7 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
     _print_coverage([row["coverage_s"] for _, row in rows])
     if rows[0][1].get("whole") is not None:
         _print_whole(rows)
+        _print_held(rows)
     for m in ("vqf", "vqf-offline"):
         covs = [row[f"coverage {m}"] for _, row in rows]
         print(f"{m}: its own bias σ (biasSigma, the worst direction's, fuse --json's sigma) "
