@@ -133,3 +133,17 @@ def test_counter_steps_forward_is_the_unwrapped_counter_increasing(first, steps)
     counter = ((first + np.cumsum([0, *steps])) % (1 << 32)).astype(np.uint32)
     u = unwrap_counter(counter)
     assert counter_steps_forward(counter) == (u.size < 2 or bool(np.all(np.diff(u) > 0)))
+
+
+@pytest.mark.parametrize("at", [1, 65_535, 65_536, 65_537, 131_072, 199_999])
+def test_counter_steps_forward_sees_a_step_back_anywhere(at):
+    """The check goes block by block: a step back (or a repeat) at any row is seen."""
+    from imucal.session.model import counter_steps_forward
+
+    counter = ((np.arange(200_000, dtype=np.int64) + (1 << 32) - 70_000) % (1 << 32)
+               ).astype(np.uint32)
+    assert counter_steps_forward(counter)
+    for bad in (counter[at - 1], counter[at - 1] - np.uint32(5)):
+        c = counter.copy()
+        c[at] = bad
+        assert not counter_steps_forward(c), (at, bad)

@@ -176,13 +176,22 @@ def unwrap_counter(counter: np.ndarray) -> np.ndarray:
 def counter_steps_forward(counter: np.ndarray) -> bool:
     """Whether every step of the uint32 device ``counter`` is forward — 1 to 2³¹ − 1 modulo
     2³², the steps :func:`unwrap_counter` makes positive — without unwrapping it (a load's check
-    that its rows are in order: two passes over the counter instead of an int64 copy and its
-    cumulative sum)."""
+    that its rows are in order: a pass over the counter, block by block through a small buffer,
+    instead of an int64 copy and its cumulative sum)."""
     c = np.asarray(counter)
     if c.dtype != np.uint32:
         c = c.astype(np.uint32)
-    if c.size < 2:
+    n = c.size - 1
+    if n < 1:
         return True
-    d = c[1:] - c[:-1]  # modulo 2³²
-    d -= np.uint32(1)
-    return bool(np.all(d < np.uint32((1 << 31) - 1)))
+    limit = np.uint32((1 << 31) - 1)
+    step = 1 << 16
+    d = np.empty(min(step, n), np.uint32)
+    for a in range(0, n, step):
+        b = min(a + step, n)
+        x = d[: b - a]
+        np.subtract(c[a + 1 : b + 1], c[a:b], out=x)  # modulo 2³²
+        x -= np.uint32(1)
+        if not bool((x < limit).all()):
+            return False
+    return True
