@@ -63,17 +63,18 @@ def same_data(a, b) -> None:
 @pytest.mark.parametrize("flush", [False, True], ids=["bulk", "flushed"])
 def test_block_layout_reads_as_the_per_sample_one(tmp_path, monkeypatch, compression, flush):
     """Bit-exact: every field, truth, poses, metadata, counts; the planned path, the general
-    path and the mcap library's reader agree; the planned path reads imucal's block layout."""
+    path and the mcap library's reader agree; imucal's block layout is read by its summary
+    (tests/test_block_chunks.py compares that with the per-chunk planned path)."""
     per_sample, blocks, (raw, counter, dev, log, q, omega) = write_both(
         tmp_path, 30_001, compression=compression, flush=flush, piece=1000 if flush else 7777)
     from imucal.session import reader as rd
 
     taken = []
-    planned = rd._Reader.process_planned
-    monkeypatch.setattr(rd._Reader, "process_planned",
-                        lambda self, *a: taken.append(planned(self, *a)) or taken[-1])
+    indexed = rd._Reader.process_indexed
+    monkeypatch.setattr(rd._Reader, "process_indexed",
+                        lambda self, *a: taken.append("summary") or indexed(self, *a))
     (fast, fast_warn), (general, general_warn) = _read_both(blocks, monkeypatch)
-    assert taken == [True] and not fast_warn and not general_warn
+    assert taken == ["summary"] and not fast_warn and not general_warn  # read by its summary
     assert_same_session(fast, general)
     assert not fast.truncated and np.array_equal(fast.raw, raw)
     assert np.array_equal(fast.log_time_ns, log) and np.array_equal(fast.truth.q, q)

@@ -41,23 +41,93 @@ the message record's header and the 4-byte encapsulation header) then falls on a
 so every array is aligned to its element size."""
 
 
-class IndexedChunk(NamedTuple):
-    """One block chunk as the verified summary lists it, and where its samples go."""
+INDEX = np.dtype([("offset", "<i8"), ("length", "<i8"), ("cid", "<i8"), ("mi_offset", "<i8"),
+                  ("mi_length", "<i8"), ("compressed", "<i8"), ("uncompressed", "<i8")])
+"""A verified summary's chunk index entries, one row per chunk: the chunk record's offset and
+length (header included), its one channel, the offset and length of its message index records,
+and its compressed and uncompressed sizes."""
 
-    offset: int
-    """The chunk record's offset in the file."""
-    length: int
-    """The chunk record's length, header included."""
-    mi_length: int
-    """The length of the message index record that follows it."""
-    compression: str
-    compressed: int
-    uncompressed: int
-    cid: int
-    n: int
-    """Samples in its block message (told by its uncompressed size)."""
-    start: int
-    """Its first output row."""
+
+def parse_chunk_indexes(data: bytes, at: int, end: int) -> tuple[np.ndarray, str, int] | None:
+    """The run of ChunkIndex records starting at ``data[at]`` (and ending by ``end``) that
+    share one layout — one channel's message index, one compression, as imucal writes every
+    chunk — parsed at once: (their rows as :data:`INDEX`, the compression, the bytes they take),
+    or None when the record at ``at`` is not of that layout (then it is parsed alone,
+    :func:`records.parse_chunk_index`). The values are those the record-by-record parse gives."""
+    if end - at < 67:
+        return None
+    op, length = mr._REC_HEAD.unpack_from(data, at)
+    (maplen,), (clen,) = mr._U32.unpack_from(data, at + 41), mr._U32.unpack_from(data, at + 63)
+    if op != mr.OP_CHUNK_INDEX or maplen != 10 or clen > 8 or length != 74 + clen:
+        return None
+    size = _HEAD + length
+    k = (end - at) // size
+    rows = np.frombuffer(data, np.dtype({
+        "names": ["op", "length", "offset", "rlen", "maplen", "cid", "mioff", "milen", "clen",
+                  "comp", "csize", "usize"],
+        "formats": ["u1", "<u8", "<u8", "<u8", "<u4", "<u2", "<u8", "<u8", "<u4", ("u1", clen),
+                    "<u8", "<u8"],
+        "offsets": [0, 1, 25, 33, 41, 45, 47, 55, 63, 67, 67 + clen, 75 + clen],
+        "itemsize": size}), k, at)
+    comp = data[at + 67 : at + 67 + clen]
+    ok = (rows["op"] == mr.OP_CHUNK_INDEX) & (rows["length"] == length)
+    ok &= (rows["maplen"] == 10) & (rows["clen"] == clen)
+    if clen:
+        ok &= np.all(rows["comp"] == np.frombuffer(comp, np.uint8), axis=1)
+    m = k if ok.all() else int(np.argmin(ok))
+    if m == 0:
+        return None
+    rows = rows[:m]
+    out = np.empty(m, INDEX)
+    for name, field in (("offset", "offset"), ("length", "rlen"), ("cid", "cid"),
+                        ("mi_offset", "mioff"), ("mi_length", "milen"), ("compressed", "csize"),
+                        ("uncompressed", "usize")):
+        v = rows[field]
+        if v.dtype.itemsize == 8 and np.any(v >= np.uint64(1 << 63)):
+            return None  # not an offset or size of any file: parsed alone, found out of bounds
+        out[name] = v
+    try:
+        name = comp.decode("utf-8")
+    except UnicodeDecodeError:
+        return None
+    return out, name, m * size
+
+
+def tiling_end(table: np.ndarray) -> int | None:
+    """Where the data-end record must start when the chunks of ``table`` (sorted by offset)
+    follow each other without a gap, each chunk's message index records right after it (and
+    only one channel's, as :func:`parse_chunk_indexes` takes them): as imucal writes a file;
+    else None."""
+    off, ln, mi_off, mi_len = (table[f] for f in ("offset", "length", "mi_offset", "mi_length"))
+    end = off + ln + mi_len
+    if not len(table) or not (np.all(mi_off == off + ln) and np.all(off[1:] == end[:-1])
+                              and np.all(mi_len >= MESSAGE_INDEX_OF_ONE - 16)):
+        return None
+    return int(end[-1])
+
+
+class Group(NamedTuple):
+    """Consecutive block chunks read together: each one's :data:`INDEX` row, samples and first
+    output row."""
+
+    rows: np.ndarray
+    n: np.ndarray
+    start: np.ndarray
+
+
+def groups(table: np.ndarray, block: np.ndarray, n: np.ndarray, start: np.ndarray,
+           group_bytes: int) -> list[tuple[np.ndarray, Group]]:
+    """The block chunks (``block``: a mask over ``table``) in groups of consecutive ones (no
+    other chunk between) of about ``group_bytes`` decompressed: (their indexes in ``table``,
+    the :class:`Group`) each."""
+    b = np.flatnonzero(block)
+    if not b.size:
+        return []
+    csum = np.cumsum(table["uncompressed"][b])
+    breaks = np.union1d(np.flatnonzero(np.diff(b) != 1) + 1,
+                        np.flatnonzero(np.diff(csum // group_bytes) != 0) + 1)
+    return [(idx, Group(table[idx], n[idx], start[idx]))
+            for idx in np.split(b, breaks) if idx.size]
 
 
 @dataclass(frozen=True)
@@ -158,69 +228,68 @@ _TAIL = np.dtype({"names": ["end", "op", "length", "cid", "nbytes"],
 index record after it."""
 
 
-def read_block_chunks(src: mr.PreadFile, chunks: list[IndexedChunk], kinds: dict[int, BlockKind],
-                      out: dict[int, dict[str, np.ndarray]], bufs: Buffers,
-                      check_crc: bool = True) -> list[int] | None:
-    """Read ``chunks`` (consecutive in the file, each followed by its message index, of one
-    compression) into ``out`` (channel id → the output fields, rows ``start`` … ``start + n``
-    of each chunk); returns each chunk's message sequence number, or None when any of them is
-    not as the index says, or does not decompress, or fails its CRC (then the rows of this run
-    are to be ignored)."""
-    first, last = chunks[0], chunks[-1]
-    comp = first.compression
-    raw = bufs.read(src, first.offset, last.offset + last.length + last.mi_length - first.offset)
-    info = np.array([(c.offset - first.offset, c.length, c.uncompressed, c.compressed, c.cid)
-                     for c in chunks], np.int64)
-    rel, length, size, csize, cid = info.T
-    width = _CHUNK_FIXED + len(comp) + 8
+def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
+                      kinds: dict[int, BlockKind], out: dict[int, dict[str, np.ndarray]],
+                      bufs: Buffers, check_crc: bool = True) -> list[int] | None:
+    """Read the chunks of ``group`` (consecutive in the file, each followed by its message
+    index, of one ``compression``) into ``out`` (channel id → the output fields, each chunk's
+    ``n`` rows from its ``start``); returns each chunk's message sequence number, or None when
+    any of them is not as the index says, or does not decompress, or fails its CRC (then the
+    rows of this group are to be ignored)."""
+    t = group.rows
+    first = int(t["offset"][0])
+    raw = bufs.read(src, first, int(t["mi_offset"][-1] + t["mi_length"][-1]) - first)
+    rel, length, size, csize, cid = (t["offset"] - first, t["length"], t["uncompressed"],
+                                     t["compressed"], t["cid"])
+    width = _CHUNK_FIXED + len(compression) + 8
     head = _gather(raw, rel, width + 19)
-    h = head.view(_head_dtype(len(comp)))[:, 0]
-    t = _gather(raw, rel + length - 4, 19).view(_TAIL)[:, 0]
+    h = head.view(_head_dtype(len(compression)))[:, 0]
+    tail = _gather(raw, rel + length - 4, 19).view(_TAIL)[:, 0]
     ok = (h["op"] == mr.OP_CHUNK) & (h["length"] == length - _HEAD) & (h["size"] == size)
-    ok &= (h["clen"] == len(comp)) & (h["records"] == csize) & (t["op"] == mr.OP_MESSAGE_INDEX)
-    ok &= (t["length"] == MESSAGE_INDEX_OF_ONE - _HEAD) & (t["cid"] == cid) & (t["nbytes"] == 16)
-    if comp:
-        ok &= np.all(head[:, _CHUNK_FIXED : width - 8] == np.frombuffer(comp.encode(), np.uint8),
-                     axis=1)
+    ok &= (h["clen"] == len(compression)) & (h["records"] == csize)
+    ok &= (tail["op"] == mr.OP_MESSAGE_INDEX) & (tail["length"] == MESSAGE_INDEX_OF_ONE - _HEAD)
+    ok &= (tail["cid"] == cid) & (tail["nbytes"] == 16)
+    if compression:
+        ok &= np.all(head[:, _CHUNK_FIXED : width - 8]
+                     == np.frombuffer(compression.encode(), np.uint8), axis=1)
     if not ok.all():
         return None
-    decoder = mr.lz4_block_decoder() if comp == "lz4" else None
+    decoder = mr.lz4_block_decoder() if compression == "lz4" else None
     if decoder is not None:  # one-block frames as imucal writes them: the decoder called directly
         word = h["word"]
         one = (h["magic"] == int.from_bytes(mr.LZ4_MAGIC, "little")) & (h["flg"] == _LZ4_FLG)
         one &= (h["bd"] == _LZ4_BD) & (h["content"] == size) & (size <= mr.LZ4_BLOCK_BYTES)
-        one &= (word < mr.LZ4_STORED) & (word + _LZ4_ONE_BLOCK == csize) & (t["end"] == 0)
+        one &= (word < mr.LZ4_STORED) & (word + _LZ4_ONE_BLOCK == csize) & (tail["end"] == 0)
         if not one.all() or not _frame_headers_ok(head[:, width:], size):
             decoder = None
-    crcs = h["crc"].tolist()
-    words = h["word"].tolist()
-    at = (rel + width).tolist()
-    seqs: list[int] = [0] * len(chunks)
+    crcs, words, at = h["crc"].tolist(), h["word"].tolist(), (rel + width).tolist()
+    sizes, packed = size.tolist(), csize.tolist()
+    seqs: list[int] = [0] * len(t)
     base = raw.ctypes.data
-    for run in _runs(chunks):
-        c0 = chunks[run[0]]
-        stride = slot_stride(c0.uncompressed)
+    for run in _runs(cid, group.n, size, group.start):
+        i0 = run[0]
+        stride = slot_stride(sizes[i0])
         slots = bufs.slot_buffer(stride, len(run))
         to = slots.ctypes.data
         for j, i in enumerate(run):
-            c = chunks[i]
-            slot = slots[j * stride : j * stride + c.uncompressed]
+            slot = slots[j * stride : j * stride + sizes[i]]
             if decoder is not None:
-                if decoder(base + at[i] + 19, to + j * stride, words[i], c.uncompressed) \
-                        != c.uncompressed:
+                if decoder(base + at[i] + 19, to + j * stride, words[i], sizes[i]) != sizes[i]:
                     return None
             else:
                 try:
-                    got = mr.decompress_into(raw[at[i] : at[i] + c.compressed], comp,
-                                             c.uncompressed, slot)
+                    got = mr.decompress_into(raw[at[i] : at[i] + packed[i]], compression,
+                                             sizes[i], slot)
                 except Exception:  # noqa: BLE001 - damage of any kind: the general path names it
                     return None
                 if got.ctypes.data != slot.ctypes.data:
                     slot[:] = got
             if check_crc and crcs[i] and mr.crc32(slot) != crcs[i]:
                 return None
-        rec = slots.view(chunk_dtype(kinds[c0.cid].fields, c0.n, stride))
-        if not _decode_run(rec, kinds[c0.cid], c0, len(run), out[c0.cid]):
+        c0 = int(cid[i0])
+        n0, start0 = int(group.n[i0]), int(group.start[i0])
+        rec = slots.view(chunk_dtype(kinds[c0].fields, n0, stride))
+        if not _decode_run(rec, kinds[c0], c0, n0, sizes[i0], start0, out[c0]):
             return None
         for j, seq in enumerate(rec["sequence"].tolist()):
             seqs[run[j]] = seq
@@ -241,38 +310,34 @@ def _frame_headers_ok(frames: np.ndarray, size: np.ndarray) -> bool:
     return True
 
 
-def _runs(chunks: list[IndexedChunk]) -> list[list[int]]:
+def _runs(cid: np.ndarray, n: np.ndarray, size: np.ndarray, start: np.ndarray
+          ) -> list[list[int]]:
     """The chunks (indexes) in runs of one channel's chunks of one size whose output rows follow
     each other (another channel's chunks may lie between): each run is decompressed into one
     buffer of equal slots and decoded at once."""
     runs: list[list[int]] = []
-    open_run: dict[int, list[int]] = {}
-    for i, c in enumerate(chunks):
-        run = open_run.get(c.cid)
-        if run is not None:
-            p = chunks[run[-1]]
-            if (p.n, p.uncompressed) == (c.n, c.uncompressed) and p.start + p.n == c.start:
-                run.append(i)
-                continue
-        run = open_run[c.cid] = [i]
-        runs.append(run)
+    for c in np.unique(cid).tolist():
+        idx = np.flatnonzero(cid == c)
+        new = (np.diff(n[idx]) != 0) | (np.diff(size[idx]) != 0)
+        new |= start[idx][1:] != start[idx][:-1] + n[idx][:-1]
+        runs += [r.tolist() for r in np.split(idx, np.flatnonzero(new) + 1)]
     return runs
 
 
-def _decode_run(rec: np.ndarray, kind: BlockKind, c0: IndexedChunk, k: int,
+def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, start: int,
                 dest: dict[str, np.ndarray]) -> bool:
-    """Check ``rec`` (``k`` chunks of one channel, ``c0.n`` samples each, their output rows
-    consecutive from ``c0.start``) and copy every field into ``dest``; False when a record is
-    not the block message the index says (nothing copied then)."""
-    n = c0.n
-    ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == c0.uncompressed - _HEAD)
-    ok &= (rec["channel_id"] == c0.cid) & (rec["encap"] == ss.CDR_LE_HEADER)
+    """Check ``rec`` (chunks of channel ``cid``, ``size`` bytes and ``n`` samples each, their
+    output rows consecutive from ``start``) and copy every field into ``dest``; False when a
+    record is not the block message the index says (nothing copied then)."""
+    k = len(rec)
+    ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == size - _HEAD)
+    ok &= (rec["channel_id"] == cid) & (rec["encap"] == ss.CDR_LE_HEADER)
     for name, dt in kind.fields:
         if dt[0] in "<>|=":
             ok &= rec["n_" + name] == n
     if not ok.all():
         return False
-    a, b = c0.start, c0.start + k * n
+    a, b = start, start + k * n
 
     def rows(name: str, *shape: int) -> np.ndarray:
         return dest[name][a:b].reshape(k, n, *shape)

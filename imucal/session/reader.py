@@ -350,11 +350,15 @@ class _Reader:
         at each offset: what a chunk whose own header is damaged is read by."""
         self.summary_channels: list[bytes] = []
         """Channel records of a verified summary: they override damaged copies in the data."""
-        self.indexed_layout: dict[int, tuple[int, dict[int, int], int]] = {}
-        """A verified summary's (record length, message index offsets by channel, message index
-        length) of the chunk at each offset: where its records lie (:meth:`indexed_tail`)."""
+        self.index_table: list[np.ndarray] | None = []
+        """A verified summary's chunk index entries as :data:`block_chunks.INDEX` rows, when
+        every entry was parsed as one of imucal's layout (:func:`block_chunks.parse_chunk_indexes`;
+        None when one was not): what :attr:`fast` reads the chunks by."""
+        self.index_compression = ""
+        """Their compression (one for all)."""
         self.walk_stopped = False
         """The last :meth:`walk` stopped where it was asked to."""
+        self.chunk_indexes_taken = 0
         self.fast = False
         """The chunks are read as the verified summary lists them (:meth:`indexed_tail`), not
         found by walking the file: any record not as listed raises :class:`_NotFast`."""
@@ -550,10 +554,21 @@ class _Reader:
                 self.summary_note = "the summary is damaged (CRC); read by scanning the data"
                 return 0, []
             verified = True
-        chunks = []
+        chunks: list[tuple[int, int]] = []
         try:
-            for op, body, length in mr.iter_records(summary, start, footer_pos):
-                if verified and op == mr.OP_SCHEMA:
+            pos = start
+            while pos < footer_pos:
+                if pos + _HEAD > footer_pos:
+                    raise mr.Truncated(pos)
+                op, length = mr._REC_HEAD.unpack_from(summary.read(pos, _HEAD))
+                body = pos + _HEAD
+                if body + length > footer_pos:
+                    raise mr.Truncated(pos)
+                pos = body + length
+                if verified and op == mr.OP_CHUNK_INDEX and self.chunk_indexes(
+                        summary, body - _HEAD, footer_pos, start, chunks):
+                    pos = body - _HEAD + self.chunk_indexes_taken
+                elif verified and op == mr.OP_SCHEMA:
                     self.on_schema(summary.read(body, length))
                 elif verified and op == mr.OP_CHANNEL:
                     self.summary_channels.append(summary.read(body, length))
@@ -575,15 +590,42 @@ class _Reader:
                         self.indexed_offsets.add(off)
                         if verified:
                             self.indexed_sizes[off] = mr.parse_chunk_index_sizes(rec)
-                            mi, mi_length = mr.parse_chunk_index_message_indexes(rec)
-                            self.indexed_channels[off] = tuple(mi)
-                            self.indexed_layout[off] = (ln, mi, mi_length)
+                            self.indexed_channels[off] = mr.parse_chunk_index_channels(rec)
+                            self.index_table = None
         except (mr.Truncated, struct.error, ValueError):
             self.summary_note = "the summary is damaged; read by scanning the data"
             self.capacity = {}
             self.indexed_offsets = set()
             return start, []
         return start, chunks
+
+    def chunk_indexes(self, summary: mr.BytesSource, at: int, end: int, summary_start: int,
+                      chunks: list[tuple[int, int]]) -> bool:
+        """Take the run of a verified summary's chunk index records from ``at`` that share
+        imucal's layout at once (:func:`block_chunks.parse_chunk_indexes`), as the loop of
+        :meth:`read_summary` takes each (the same chunks, sizes and channels);
+        :attr:`chunk_indexes_taken` is their bytes. False (nothing taken) when the record at
+        ``at`` is not of that layout."""
+        got = bc.parse_chunk_indexes(summary.data, at - summary.base, end - summary.base)
+        if got is None:
+            return False
+        rows, comp, self.chunk_indexes_taken = got
+        off, ln = rows["offset"], rows["length"]
+        rows = rows[(off > len(mr.MAGIC)) & (ln <= summary_start) & (off <= summary_start - ln)]
+        offs, lns, cids = rows["offset"].tolist(), rows["length"].tolist(), rows["cid"].tolist()
+        chunks += zip(offs, lns, strict=True)
+        self.indexed_offsets.update(offs)
+        self.indexed_sizes.update(zip(offs, zip(itertools.repeat(comp),
+                                                rows["compressed"].tolist(),
+                                                rows["uncompressed"].tolist()), strict=True))
+        self.indexed_channels.update(zip(offs, ((c,) for c in cids), strict=True))
+        if self.index_table is not None:
+            if self.index_table and comp != self.index_compression:
+                self.index_table = None
+            else:
+                self.index_table.append(rows)
+                self.index_compression = comp
+        return True
 
     # ------------------------------------------------------------------ 3: records
     def on_metadata(self, body: int, length: int) -> None:
@@ -915,16 +957,16 @@ class _Reader:
         limit = self.buf.size
         if summary_start:
             limit = summary_start
-        tail = self.indexed_tail(summary_start) if fast else None
-        if tail is None:
+        table = self.indexed_tail(summary_start) if fast else None
+        if table is None:
             items = self.walk(limit, summary_start)
-        else:
-            items = self.walk(limit, summary_start, stop_at=tail[0][1] - _HEAD)
+        else:  # the records before the first chunk only: the chunks are read by the summary
+            items = self.walk(limit, summary_start, stop_at=int(table["offset"][0]))
             self.fast = self.walk_stopped and not (self.damaged or self.restored)
-            if self.fast:
-                items += tail
+            if not self.fast:
+                raise _NotFast
         seen = {body - _HEAD for op, body, _ in items if op == mr.OP_CHUNK}
-        for off, ln in indexed:  # chunks the walk skipped as damaged but the index knows
+        for off, ln in [] if self.fast else indexed:  # chunks the walk skipped as damaged but the index knows
             if off not in seen and ln > _HEAD:
                 head = self.buf.read(off, min(_HEAD + 64, ln))
                 if self.chunk_header_ok(off, head, off + ln) == ln - _HEAD:
@@ -939,16 +981,21 @@ class _Reader:
                 if op == mr.OP_METADATA or self.sealed_metadata(at, op, ln - _HEAD):
                     items.append((mr.OP_METADATA, at + _HEAD, ln - _HEAD))
         items.sort(key=lambda it: it[1])
-        self.chunk_sizes = [self.indexed_sizes[body - _HEAD][2] if self.fast
-                            else self.uncompressed_size(body) for op, body, _ in items
-                            if op == mr.OP_CHUNK]
+        self.chunk_sizes = (table["uncompressed"].tolist() if self.fast and table is not None else
+                            [self.uncompressed_size(body) for op, body, _ in items
+                             if op == mr.OP_CHUNK])
         if self.summary_channels:  # verified: these are sound, the data's copies may not be
             items = [it for it in items if it[0] not in (mr.OP_SCHEMA, mr.OP_CHANNEL)]
             for body in self.summary_channels:
                 self.on_channel(body)
         self.first_chunk = next((body - _HEAD for op, body, _ in items
                                  if op in (mr.OP_CHUNK, _OP_HEADLESS_CHUNK)), None)
-        self.process(items)
+        if self.fast and table is not None:
+            self.first_chunk = int(table["offset"][0])
+            self.process_general(items)  # the records before the chunks
+            self.process_indexed(table)
+        else:
+            self.process(items)
         self.judge_unsealed()
         if self.check_blocks:
             self.check_data_section()
@@ -968,53 +1015,126 @@ class _Reader:
                 "metadata record checks out: a record no other check covers is damaged (a "
                 "message index, a chunk's header, a schema or channel record)")
 
-    def indexed_tail(self, summary_start: int) -> list[tuple[int, int, int]] | None:
-        """The chunk and message index records from the first chunk to the data-end record, as
-        the walk would find them, from a verified summary's chunk index alone — when its chunks
-        and their message indexes (one channel's per chunk) follow each other without a gap up
-        to a data-end record just before the summary (as imucal writes a file); else None. The
-        data-end record is read here; the records' own headers are checked as each chunk is
-        read (:func:`block_chunks.read_block_chunks`, :meth:`check_indexed`)."""
-        layout = self.indexed_layout
-        if not layout or not self.counts_verified or len(layout) != len(self.indexed_offsets):
+    def indexed_tail(self, summary_start: int) -> np.ndarray | None:
+        """The verified summary's chunk index entries (sorted by offset) when its chunks and
+        their message indexes (one channel's per chunk) follow each other without a gap up to a
+        data-end record just before the summary, as imucal writes a file — what the walk would
+        find from the first chunk on, the records' own headers being checked as each chunk is
+        read (:func:`block_chunks.read_block_chunks`, :meth:`check_indexed`); else None. The
+        data-end record is read here."""
+        if not self.index_table or not self.counts_verified \
+                or self.index_compression not in _COMPRESSIONS:
             return None
-        items: list[tuple[int, int, int]] = []
-        pos = min(layout)
-        for off in sorted(layout):
-            ln, mi, mi_length = layout[off]
-            comp, _csize, size = self.indexed_sizes[off]
-            if off != pos or len(mi) != 1 or next(iter(mi.values())) != off + ln \
-                    or comp not in _COMPRESSIONS or size > _MAX_CHUNK_BYTES \
-                    or mi_length < bc.MESSAGE_INDEX_OF_ONE - 16:
-                return None
-            items.append((mr.OP_CHUNK, off + _HEAD, ln - _HEAD))
-            items.append((mr.OP_MESSAGE_INDEX, off + ln + _HEAD, mi_length - _HEAD))
-            pos = off + ln + mi_length
+        table = np.concatenate(self.index_table)
+        table = table[np.argsort(table["offset"], kind="stable")]
+        if len(table) != len(self.indexed_offsets) \
+                or np.any(table["uncompressed"] > _MAX_CHUNK_BYTES) \
+                or np.any(table["mi_length"] > summary_start):
+            return None
+        pos = bc.tiling_end(table)
         end = mr.RECORD_HEADER_SIZE + 4
-        if pos + end != summary_start:
+        if pos is None or pos + end != summary_start:
             return None
         op, length, crc = struct.unpack("<BQI", self.buf.read(pos, end))
         if op != mr.OP_DATA_END or length != 4:
             return None
         self.data_end = (pos, crc)
-        return items
+        return table
 
-    def check_indexed(self, c: _Planned) -> None:
-        """Raise :class:`_NotFast` unless the chunk record of ``c`` and the message index after
-        it have the headers the verified summary implies (what the walk would check)."""
-        off = c.body - _HEAD
-        ln, mi, mi_length = self.indexed_layout[off]
-        comp, csize, size = self.indexed_sizes[off]
+    def check_indexed(self, row: np.ndarray) -> None:
+        """Raise :class:`_NotFast` unless the chunk record of the index entry ``row`` and the
+        message index after it have the headers the verified summary implies (what the walk
+        would check)."""
+        off, ln, mi_length = int(row["offset"]), int(row["length"]), int(row["mi_length"])
+        comp = self.index_compression
         width = _CHUNK_NAME + len(comp) + 8
         head = self.buf.read(off, width)
         op, length, got_size, clen = _CHUNK_LEN_AT.unpack_from(head, 0)
         (records,) = mr._U64.unpack_from(head, width - 8)
         mop, mlength, cid, nbytes = struct.unpack("<BQHI", self.buf.read(off + ln, 15))
         if (op, length, got_size, clen, head[_CHUNK_NAME : width - 8], records) != (
-                mr.OP_CHUNK, ln - _HEAD, size, len(comp), comp.encode(), csize) \
-                or (mop, mlength, cid) != (mr.OP_MESSAGE_INDEX, mi_length - _HEAD, next(iter(mi))) \
+                mr.OP_CHUNK, ln - _HEAD, int(row["uncompressed"]), len(comp), comp.encode(),
+                int(row["compressed"])) \
+                or (mop, mlength, cid) != (mr.OP_MESSAGE_INDEX, mi_length - _HEAD, int(row["cid"])) \
                 or nbytes % 16 or 6 + nbytes != mlength:
             raise _NotFast
+
+    def process_indexed(self, table: np.ndarray) -> None:
+        """Read the chunks as the verified summary lists them (:attr:`fast`; ``table`` from
+        :meth:`indexed_tail`): a block channel's chunk holds one block message, its samples
+        told by its size, and worker threads read groups of consecutive block chunks straight
+        into the output (:func:`block_chunks.read_block_chunks`); a chunk of another channel
+        that is not read as data (poses) is read here, while they work. Raises
+        :class:`_NotFast` for any other chunk, or one not as listed."""
+        cid, size = table["cid"], table["uncompressed"]
+        if any(c in self.fixed for c in np.unique(cid).tolist()):
+            raise _NotFast
+        block = np.isin(cid, list(self.blocks))
+        n = np.zeros(len(table), np.int64)
+        for c, u in {(c, u) for c, u in zip(cid[block].tolist(), size[block].tolist(),
+                                             strict=True)}:
+            k = self.blocks[c].samples_in(u)
+            if not k:
+                raise _NotFast
+            n[(cid == c) & (size == u)] = k
+        if np.any(table["mi_length"][block] != bc.MESSAGE_INDEX_OF_ONE):
+            raise _NotFast
+        start = np.zeros(len(table), np.int64)
+        out, total, counts = {}, {}, {}
+        for c in np.unique(cid[block]).tolist():
+            rows = np.flatnonzero(cid == c)
+            start[rows[1:]] = np.cumsum(n[rows])[:-1]
+            total[c], counts[c] = int(n[rows].sum()), rows
+            out[c] = {f: np.empty((total[c], *shape), dt)
+                      for f, (dt, shape) in self.blocks[c].sink.spec.items()}
+        kinds = {c: bc.BlockKind(b.fields, b.truth, b.offsets) for c, b in self.blocks.items()}
+        work = bc.groups(table, block, n, start, _FAST_GROUP_BYTES)
+        seqs = np.zeros(len(table), np.int64)
+        taken = itertools.count()
+        stop = threading.Event()
+
+        def worker() -> bool:
+            bufs = bc.Buffers()
+            while not stop.is_set() and (g := next(taken)) < len(work):
+                idx, group = work[g]
+                got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds, out,
+                                           bufs, _CHECK_CRC)
+                if got is None:
+                    stop.set()
+                    return False
+                seqs[idx] = got
+            return True
+
+        others: list[list[ChunkItem]] = []
+        with ThreadPoolExecutor(max_workers=_PLANNED_WORKERS) as pool:
+            futures = [pool.submit(worker) for _ in range(min(_PLANNED_WORKERS, len(work)))]
+            try:
+                for row in table[~block]:
+                    self.check_indexed(row)
+                    body, length = int(row["offset"]) + _HEAD, int(row["length"]) - _HEAD
+                    try:
+                        data, note = self.decompress_chunk(body, length, self.specs())
+                    except _Corrupt:
+                        raise _NotFast from None
+                    items = parse_chunk_records(data, self.specs())
+                    if note is not None or items is None or any(
+                            c is not None or _channel_of(v) in self.blocks for c, v in items):
+                        raise _NotFast
+                    others.append(items)
+                done = [f.result() for f in futures]
+            finally:  # an error here, or Ctrl-C: the workers stop after their group
+                stop.set()
+        if not all(done):
+            raise _NotFast
+        for items in others:
+            self.apply(items)
+        for c, rows in counts.items():
+            sink = self.blocks[c].sink
+            sink.arrays, sink.parts, sink.n = out[c], [], total[c]
+            sink.messages += len(rows)
+            sink.first_seq = int(seqs[rows[0]])
+            sink.last_seq = int(seqs[rows[-1]]) + int(n[rows[-1]]) - 1
+        self.compressions.add(self.index_compression)
 
     def uncompressed_size(self, body: int) -> int:
         return int(mr._U64.unpack_from(self.buf.read(body + 16, 8), 0)[0])
@@ -1028,10 +1148,8 @@ class _Reader:
                      len(items))
         self.process_general(items[:first])
         rest = items[first:]
-        plan = (self.plan_indexed(rest) if self.fast else self.plan(rest)) if _PLANNED else None
+        plan = self.plan(rest) if _PLANNED else None
         if plan is None or not self.process_planned(rest, plan):
-            if self.fast:
-                raise _NotFast
             self.process_general(rest)
 
     # ------------------------------------------------------------------ 3a: the planned path
@@ -1077,34 +1195,6 @@ class _Reader:
             rows[cid] = rows.get(cid, 0) + n
         return plan
 
-    def plan_indexed(self, rest: list[tuple[int, int, int]]) -> list[_Planned]:
-        """:meth:`plan` from the verified summary alone (:attr:`fast`): a block channel's chunk
-        holds one block message, its samples told by its size; a chunk of another channel
-        that is not read as data (poses) is handled whole. Raises :class:`_NotFast` for any
-        other chunk."""
-        rows: dict[int, int] = {}
-        plan = []
-        for op, body, length in rest:
-            if op != mr.OP_CHUNK:
-                continue
-            off = body - _HEAD
-            _ln, mi, mi_length = self.indexed_layout[off]
-            size = self.indexed_sizes[off][2]
-            (cid,) = mi
-            if cid in self.fixed:
-                raise _NotFast
-            if cid not in self.blocks:
-                c = _Planned(body, length, None, 0, 0, size)
-                self.check_indexed(c)
-                plan.append(c)
-                continue
-            n = self.blocks[cid].samples_in(size)
-            if mi_length != bc.MESSAGE_INDEX_OF_ONE or not n:
-                raise _NotFast
-            plan.append(_Planned(body, length, cid, n, rows.get(cid, 0), size))
-            rows[cid] = rows.get(cid, 0) + n
-        return plan
-
     def process_planned(self, rest: list[tuple[int, int, int]], plan: list[_Planned]) -> bool:
         """Read the chunks as planned (:meth:`plan`): worker threads take the next chunk, read,
         decompress (into a buffer each reuses, so no fresh memory per chunk), CRC-check it,
@@ -1127,8 +1217,6 @@ class _Reader:
         results: list[Any] = [None] * len(plan)
         taken = itertools.count()
         stop = threading.Event()
-        units = self.planned_units(plan)
-        kinds = {cid: bc.BlockKind(b.fields, b.truth, b.offsets) for cid, b in self.blocks.items()}
 
         read_size = max((c.length for c in plan if c.cid is not None), default=0)
 
@@ -1141,33 +1229,14 @@ class _Reader:
 
         def chunks() -> None:
             buf, raw = np.empty(largest, np.uint8), np.empty(read_size, np.uint8)
-            bufs = bc.Buffers()
-            while not stop.is_set() and (u := next(taken)) < len(units):
-                unit = units[u]
-                if isinstance(unit, tuple):  # block chunks read together (self.fast)
-                    where, group = unit
-                    seqs = bc.read_block_chunks(self.buf, group, kinds, out, bufs, _CHECK_CRC)
-                    if seqs is None:
-                        stop.set()
-                        return
-                    for chunk, i, first in zip(group, where, seqs, strict=True):
-                        results[i] = (chunk.n, first, first + chunk.n - 1, None, 1)
-                    self.compressions.add(group[0].compression)
-                    continue
-                i = unit
+            while not stop.is_set() and (i := next(taken)) < len(plan):
                 c = plan[i]
                 try:
                     data, note = self.decompress_chunk(
                         c.body, c.length, specs, *((buf, raw) if c.cid is not None else ()))
                 except _Corrupt as why:
-                    if self.fast:
-                        stop.set()
-                        return
                     results[i] = (0, None, None, (c.length + _HEAD, str(why), -1, -1), 0)
                     continue
-                if self.fast and note is not None:
-                    stop.set()
-                    return
                 if c.cid is None:
                     results[i] = bytes(data)
                     continue
@@ -1246,36 +1315,6 @@ class _Reader:
             sink.arrays, sink.parts = arrays, []
             sink.n = sum(n for _, n in runs)
         return True
-
-    def planned_units(self, plan: list[_Planned]
-                      ) -> list[int | tuple[list[int], list[bc.IndexedChunk]]]:
-        """The workers' tasks: a plan index each, or (:attr:`fast`) consecutive block chunks
-        read together (their plan indexes, and each as a :class:`block_chunks.IndexedChunk`),
-        holding up to :data:`_FAST_GROUP_BYTES`."""
-        units: list[int | tuple[list[int], list[bc.IndexedChunk]]] = []
-        group: list[bc.IndexedChunk] = []
-        rows: list[int] = []
-        size = 0
-        for i, c in enumerate(plan):
-            block = self.fast and c.cid is not None and c.cid in self.blocks
-            if group and (not block or size >= _FAST_GROUP_BYTES
-                          or self.indexed_sizes[c.body - _HEAD][0] != group[0].compression):
-                units.append((rows, group))
-                group, rows, size = [], [], 0
-            if not block:
-                units.append(i)
-                continue
-            assert c.cid is not None
-            off = c.body - _HEAD
-            ln, _mi, mi_length = self.indexed_layout[off]
-            comp, csize, _size = self.indexed_sizes[off]
-            group.append(bc.IndexedChunk(off, ln, mi_length, comp, csize, c.size, c.cid, c.n,
-                                         c.start))
-            rows.append(i)
-            size += c.size
-        if group:
-            units.append((rows, group))
-        return units
 
     def planned_block(self, c: _Planned, data, dest: dict[str, np.ndarray]) -> Any:
         """A worker's part of one planned chunk of a block channel: its one block message

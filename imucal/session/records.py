@@ -740,12 +740,3 @@ def parse_chunk_index_channels(body) -> tuple[int, ...]:
     c = Cursor(body, 32)
     return tuple(c.id_map())
 
-
-def parse_chunk_index_message_indexes(body) -> tuple[dict[int, int], int]:
-    """(channel id → its message index record's offset, the message index records' length) of a
-    ChunkIndex record: where the records that follow the chunk lie."""
-    c = Cursor(body, 32)
-    offsets = c.id_map()
-    c.pos = 32
-    c.raw(c.u32())
-    return offsets, c.u64()
