@@ -161,3 +161,65 @@ def test_a_file_of_other_layouts_is_read_as_before(tmp_path, monkeypatch):
             w.write_samples(raw, counter, dev, log)
         s, warn, used = _read(p, monkeypatch, True)
         assert not used and not warn and np.array_equal(s.raw, raw)
+
+
+def _rewrite_with_mcap_ros2(src: Path, dst: Path, change) -> int:
+    """``src``'s /imu/raw_block messages written again by mcap_ros2's Writer (all in one chunk,
+    as its default chunking puts them), ``change(i, fields)`` applied to message i; returns the
+    messages written."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from mcap_ros2.writer import Writer
+
+    with open(src, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        msgs = list(reader.iter_decoded_messages(topics=["/imu/raw_block"],
+                                                 log_time_order=False))
+        f.seek(0)
+        meta = [(m.name, m.metadata) for m in make_reader(f).iter_metadata()]
+    with open(dst, "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef(msgs[0][0].name, msgs[0][0].data.decode())
+        for name, values in meta:
+            w._writer.add_metadata(name, values)
+        for i, (_s, _c, message, m) in enumerate(msgs):
+            fields = {k: getattr(m, k) for k in m.__slots__}
+            fields = {k: (list(v) if not np.isscalar(v) else v) for k, v in fields.items()}
+            w.write_message("/imu/raw_block", schema, change(i, fields), log_time=message.log_time,
+                            publish_time=message.publish_time, sequence=message.sequence)
+        w.finish()
+    return len(msgs)
+
+
+@pytest.mark.parametrize("what", ["short", "empty"])
+def test_a_malformed_block_message_loses_only_itself(tmp_path, monkeypatch, what):
+    """Finding R6-7: another writer's file with several block messages in one chunk, one of
+    them malformed (an array one element short, or every array empty): the sound blocks before
+    and after it are read, its samples are counted as dropped and lost, and the warning says
+    what is wrong with it."""
+    src = tmp_path / "src.mcap"
+    raw, counter, dev, log, _q, _omega = _write(src, 12_000, truth=False)
+
+    def change(i, fields):
+        if i == 2:
+            if what == "short":
+                fields["accel_x"] = fields["accel_x"][:-1]
+            else:
+                fields = {k: ([] if isinstance(v, list) else v) for k, v in fields.items()}
+        return fields
+
+    path = tmp_path / f"{what}.mcap"
+    assert _rewrite_with_mcap_ros2(src, path, change) == 6
+    bad = slice(2 * 2048, 3 * 2048)
+    keep = np.ones(12_000, bool)
+    keep[bad] = False
+    for planned in (True, False):
+        s, warn, _ = _read(path, monkeypatch, True, planned=planned)
+        assert s.samples == 12_000 - 2048 and np.array_equal(s.raw, raw[keep])
+        assert np.array_equal(s.counter, counter[keep]) and np.array_equal(s.log_time_ns, log[keep])
+        assert s.dropped == 2048 and s.lost_messages == {"/imu/raw": 2048}
+        assert len(warn) == 1 and "5 of its 6 records recovered" in warn[0]
+        assert "message of sequence 4,096 is not laid out as its schema" in warn[0]
+        if what == "short":
+            assert "accel_x has 2,047 elements, device_time_offset_us 2,048" in warn[0]
+        assert "lost 2,048 samples" in warn[0] and "ValueError" not in warn[0]

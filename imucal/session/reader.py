@@ -16,6 +16,7 @@ complete record; the session is marked ``truncated``.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import struct
@@ -23,6 +24,7 @@ import threading
 import warnings
 import zlib
 from collections import deque
+from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -220,9 +222,13 @@ class _BlockChannel:
         op, length, cid, seq, log_time, _pub = struct.unpack_from("<BQHIQQ", record, 0)
         if op != mr.OP_MESSAGE or length != len(record) - _HEAD:
             raise ValueError("not a whole message record")
-        columns = ss.decode_block(self.fields, memoryview(record)[ss.MESSAGE_HEADER_SIZE:])
-        if columns is None:
-            raise ValueError(f"a message on {self.topic} is not laid out as its schema")
+        payload = memoryview(record)[ss.MESSAGE_HEADER_SIZE:]
+        columns = ss.decode_block(self.fields, payload)
+        if columns is None or not len(columns["counter"]):  # a block holds samples, never 0
+            why = "it holds no samples" if columns is not None else \
+                ss.block_problem(self.fields, payload) or "malformed"
+            raise _BadBlock(f"the {self.topic} message of sequence {seq:,} is not laid out as "
+                            f"its schema ({why})", len(record))
         return columns, seq, log_time, cid
 
 
@@ -914,21 +920,26 @@ class _Reader:
         return {cid: (dtype, sink.spec) for cid, (dtype, sink) in self.fixed.items()}
 
     def apply(self, items: list[ChunkItem]) -> None:
+        bad = _BadBlocks()
         for cid, value in items:
             if cid is None:
-                self.on_message_bytes(value, _HEAD, len(value) - _HEAD)
+                with bad.skip():
+                    self.on_message_bytes(value, _HEAD, len(value) - _HEAD)
             else:
                 self.fixed[cid][1].add(value)
+        bad.raise_if_any(len(items))
 
     def place(self, items: list[ChunkItem], targets: list[tuple[_Sink, int] | None]) -> None:
         """Give each run of fixed-size records its output rows, in file order, appending them to
         ``targets`` (the copy is left to the worker thread; if a later record fails here, the
         rows given so far are still filled); other messages, and runs past a sink's capacity,
         are handled here."""
+        bad = _BadBlocks()
         for cid, value in items:
             target = None
             if cid is None:
-                self.on_message_bytes(value, _HEAD, len(value) - _HEAD)
+                with bad.skip():
+                    self.on_message_bytes(value, _HEAD, len(value) - _HEAD)
             else:
                 sink = self.fixed[cid][1]
                 start = sink.reserve(len(value))
@@ -938,6 +949,7 @@ class _Reader:
                     sink.note(value)
                     target = (sink, start)
             targets.append(target)
+        bad.raise_if_any(len(items))
 
     def read(self) -> None:
         """Read the file: a sound block-layout file as its verified summary lists its chunks
@@ -1402,6 +1414,13 @@ class _Reader:
                             self.on_metadata(body, length)
                     except _Corrupt as c:
                         self.note_damage(pos, length + _HEAD, str(c))
+                    except _BadBlocks as b:  # only those messages are lost (finding R6-7):
+                        records = len(job.data) if op == mr.OP_CHUNK else 0  # their share of
+                        lost = ((length + _HEAD) * b.lost // records if records  # the record
+                                else min(b.lost, length + _HEAD))
+                        self.note_damage(pos, lost, b.why, (b.kept, b.held))
+                    except _BadBlock as b:  # a block message outside any chunk
+                        self.note_damage(pos, length + _HEAD, str(b))
                     except (struct.error, ValueError, UnicodeDecodeError, KeyError,
                             TypeError) as exc:
                         self.note_damage(pos, length + _HEAD,
@@ -1500,6 +1519,46 @@ _GROUP_BYTES = 1 << 19
 
 class _Corrupt(Exception):
     pass
+
+
+class _BadBlock(ValueError):
+    """A block message that is not laid out as its schema (:meth:`_BlockChannel.decode`): the
+    message is lost, the rest of its chunk is read (finding R6-7)."""
+
+    def __init__(self, why: str, size: int) -> None:
+        super().__init__(why)
+        self.size = size
+
+
+class _BadBlocks(ValueError):
+    """The block messages of a chunk that were not read (:class:`_BadBlock`), raised once the
+    rest of the chunk was: ``lost`` bytes, ``why`` (the first's words), ``kept`` of ``held``
+    messages read."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.bad: list[_BadBlock] = []
+        self.lost = self.kept = self.held = 0
+        self.why = ""
+
+    @contextlib.contextmanager
+    def skip(self) -> Iterator[None]:
+        try:
+            yield
+        except _BadBlock as b:
+            self.bad.append(b)
+
+    def raise_if_any(self, held: int) -> None:
+        if not self.bad:
+            return
+        self.lost = sum(b.size for b in self.bad)
+        self.held, self.kept = held, held - len(self.bad)
+        k = len(self.bad)
+        self.why = (str(self.bad[0]) if k == 1 else
+                    f"{k} block messages are not laid out as their schema; the first: "
+                    f"{self.bad[0]}")
+        self.args = (self.why,)
+        raise self
 
 
 class _NotFast(Exception):

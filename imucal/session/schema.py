@@ -369,6 +369,42 @@ def decode_block(fields: tuple[tuple[str, str], ...], payload) -> dict[str, np.n
     return out
 
 
+def block_problem(fields: tuple[tuple[str, str], ...], payload) -> str:
+    """What keeps a block message's CDR payload from being one laid out as :func:`encode_block`
+    writes it, in words ("" when nothing does; :func:`decode_block` then decodes it): its
+    arrays are walked by the lengths they declare, each aligned as CDR aligns it, so an array
+    of another length than the first is named ("accel_x has 2,047 elements, device_time_us
+    2,048")."""
+    if len(payload) < 8:
+        return f"{len(payload)} bytes, shorter than a block message's header"
+    (encap,) = struct.unpack_from("<I", payload, 0)
+    if encap != CDR_LE_HEADER:
+        return f"not little-endian plain CDR (encapsulation header 0x{encap:08x})"
+    first_name, n = "", -1
+    pos = 0  # from the end of the encapsulation header, as block_layout counts
+    for name, dt in fields:
+        dtype = np.dtype(dt)
+        if dt[0] not in "<>|=":
+            pos += -pos % dtype.itemsize + dtype.itemsize
+            continue
+        pos += -pos % 4
+        if 4 + pos + 4 > len(payload):
+            return (f"{len(payload):,} bytes: it ends before the length of {name}"
+                    + (f" (the arrays before hold {n:,} elements each)" if n >= 0 else ""))
+        (k,) = struct.unpack_from("<I", payload, 4 + pos)
+        if n < 0:
+            first_name, n = name, k
+        elif k != n:
+            return f"{name} has {k:,} elements, {first_name} {n:,}"
+        pos += 4
+        pos += -pos % dtype.itemsize + k * dtype.itemsize
+    size = block_layout(fields, n)[1]
+    if size != len(payload):
+        return (f"{len(payload):,} bytes, where a block of {n:,} samples (the arrays' length) "
+                f"takes {size:,}")
+    return ""
+
+
 @functools.lru_cache(maxsize=16)
 def _first_length_at(fields: tuple[tuple[str, str], ...]) -> int:
     """Where a block message's first sequence keeps its length (its sample count)."""
