@@ -265,7 +265,8 @@ def test_sparse_temp_interpolated_onto_the_samples(tmp_path):
 @pytest.mark.parametrize("keep, needle", [
     (lambda i: i in (10, 20, 4000, 5990), "at irregular times"),   # bunched, then a 40 s hole
     (lambda i: i == 3000, "temp is empty on 5999 of 6000 rows: fill it"),
-    (lambda i: i % 1500 == 3, "at irregular times"),                # every 15 s: too slow
+    (lambda i: i % 1500 == 3, "every 15 s, further apart than the 10 s"),  # too slow
+    (lambda i: 2000 <= i < 2400, "its readings are on neighbouring rows (within t = 20 … 23.99 s)"),
 ])
 def test_irregular_sparse_temp_refused_naming_the_choices(tmp_path, keep, needle):
     d = still_data(np.full(6000, 30.0))
@@ -378,3 +379,70 @@ def test_sensor_and_frd_columns_together_refused_as_ambiguous(tmp_path):
         got = read_imu_csv(p)
         assert np.allclose(got.accel, d.accel, atol=1e-6) and np.allclose(got.gyro, d.gyro,
                                                                            atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def warm_up_csv(tmp_path_factory):
+    """Findings R6-6's wu.csv: `simulate warm-up --duration 120 --rate 200 --seed 2` exported
+    (12 → 48 °C in two minutes), its rows and temperature column."""
+    from conftest import make_session
+
+    from imucal.io.imu_csv import write_imu_csv
+
+    d = tmp_path_factory.mktemp("wu")
+    data = load_imu(make_session(d, "wu", scenario="warm-up", duration_s=120.0, rate_hz=200.0,
+                                 seed=2))
+    p = d / "wu.csv"
+    write_imu_csv(p, data)
+    lines = p.read_text().splitlines()
+    return lines[0], [r.rsplit(",", 1)[0] for r in lines[1:]], data.temp
+
+
+def _blank(path, warm_up_csv, filled) -> None:
+    header, rows, temp = warm_up_csv
+    path.write_text("\n".join([header] + [f"{r},{v:.9g}" if f else f"{r},"
+                                          for r, v, f in zip(rows, temp, filled, strict=True)])
+                    + "\n")
+
+
+def test_temp_on_every_other_row_is_interpolated(warm_up_csv, tmp_path):
+    """R6-6 ts_half.csv (a 100 Hz temperature in a 200 Hz log): refused as "line 3, column temp
+    is empty or NaN; fix or remove that row" (12003 bad values); it is as regular as a 1 Hz
+    column and read the same way, within 0.02 °C of the truth over the 12 → 48 °C ramp."""
+    _, rows, temp = warm_up_csv
+    k = np.arange(len(rows))
+    p = tmp_path / "ts_half.csv"
+    _blank(p, warm_up_csv, k % 2 == 0)
+    back = read_imu_csv(p)
+    assert np.abs(back.temp - temp).max() < 0.02
+    assert re.fullmatch(f"temp filled on {(k % 2 == 0).sum()} of {k.size} rows \\(every "
+                        r"(9\.99\d|10) ms\), interpolated linearly onto the samples",
+                        back.notes[0]), back.notes
+    assert back.load_warnings == []
+
+
+def test_temp_that_starts_late_is_held_or_refused_for_what_it_is(warm_up_csv, tmp_path):
+    """R6-6 ts_1hz_late.csv (1 Hz, the first reading 10 s in, the last 10 s before the end):
+    refused "at irregular times" though the readings are regular. On the warm-up (0.66 °C/s at
+    the start) holding the first reading would be 6.7 °C off: refused naming that; on a still
+    sensor at a steady temperature it is held, with a warning (stderr and --json)."""
+    _, rows, temp = warm_up_csv
+    k = np.arange(len(rows))
+    late = (k % 200 == 50) & (k > 2000) & (k < k.size - 2000)
+    p = tmp_path / "ts_1hz_late.csv"
+    _blank(p, warm_up_csv, late)
+    proc = run_here("info", p, check=False)
+    assert_one_line_error(proc, "no reading in the first 10.25 s and the last 10.", "°C/s at "
+                          "its first readings", "cut those rows, fill it, or drop the temp column")
+    assert "irregular" not in proc.stderr
+    steady = still_data(np.full(12000, 30.0), rate_hz=200.0)
+    q = tmp_path / "steady_late.csv"
+    write_with_temp(q, steady, ["30.5" if (i % 200 == 50 and 2000 < i < 10000) else ""
+                                for i in range(12000)])
+    back = read_imu_csv(q)
+    assert np.all(back.temp == 30.5)
+    assert len(back.load_warnings) == 1 and "no reading in the first 10.25 s and the last " \
+        "10.74 s (its readings every 1 s lie between): held at its first and last reading" in \
+        back.load_warnings[0], back.load_warnings
+    out = json.loads(run_here("drift", q, "--json").stdout)
+    assert any("held at its first and last reading" in w for w in out["warnings"])

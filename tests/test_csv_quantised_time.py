@@ -135,7 +135,8 @@ def test_refusals_name_the_resolution(flight_1k, tmp_path):
         read_imu_csv(drop)
     msg = str(e.value)
     assert "its resolution (1 ms) is the sample period; log micros() or more decimals" in msg
-    assert "a dropped sample?" in msg and msg.startswith(f"{drop}: t repeats at line ")
+    assert "a dropped sample (or a clock rate that drifts)?" in msg
+    assert msg.startswith(f"{drop}: t repeats at line ")
     assert_one_line_error(run_here("info", str(drop), check=False), "sample period")
     lines = fine.read_text().splitlines()
     t = np.array([float(r.split(",", 1)[0]) for r in lines[1:1001]])
@@ -157,3 +158,81 @@ def test_refusals_name_the_resolution(flight_1k, tmp_path):
     twice.write_text("\n".join([lines[0]] + [r for r in body for _ in (0, 1)]) + "\n")
     with pytest.raises(ImucalError, match="time goes nowhere at line 3 .*remove duplicates"):
         read_imu_csv(twice)
+
+
+def _with_t(src, dst, t: np.ndarray, fmt: str = "%.3f") -> None:
+    """``src``'s rows with t replaced (printed ``fmt``): the first len(t), or as many again
+    from the start as a longer t needs (neighbouring rows still differ)."""
+    lines = src.read_text().splitlines()
+    rows = [lines[1 + i % (len(lines) - 1)].split(",", 1)[1] for i in range(len(t))]
+    dst.write_text("\n".join([lines[0]] + [fmt % v + "," + r
+                                           for v, r in zip(t, rows, strict=True)]) + "\n")
+
+
+def _millis(t: np.ndarray) -> np.ndarray:
+    return np.floor(t * 1000 + 1e-9) / 1000
+
+
+def test_a_slow_chip_stamped_when_read_is_read_as_evenly_spaced(flight_1k, tmp_path):
+    """Findings R6-2, ms_jit_P1.0002_j0.3: a chip 0.02 % slow (period 1.0002 ms), each row
+    stamped millis() when read (0–0.3 ms read latency): in order, nothing duplicated, every
+    sample there — refused "sort the rows or remove duplicates" (its mean step is over the
+    quantum, taken for duplicated rows). Read as evenly spaced samples with the warning, the
+    instants within a quarter of a sample of the truth peak to peak."""
+    _, fine, _ = flight_1k
+    n = 19996  # the finding's rows (12 000 leave the clock only 2.4 ms ahead: too few)
+    period = 1.0002e-3
+    true = 0.0003 + np.arange(n) * period
+    stamped = np.maximum.accumulate(true + np.random.default_rng(1).uniform(0, 0.3e-3, n))
+    p = tmp_path / "ms_jit_P1.0002_j0.3.csv"
+    _with_t(fine, p, _millis(stamped))
+    d = read_imu_csv(p)
+    err = (d.t + d.t0_s) - true
+    assert np.ptp(err) < 0.25 * period, np.ptp(err) / period
+    assert abs(d.rate_hz * period - 1) < 1e-4 and d.gaps.size == 0
+    assert len(d.load_warnings) == 1 and "is the sample period" in d.load_warnings[0]
+
+
+@pytest.mark.parametrize("case, needle", [
+    ("rate0.3pct", "the clock's rate changes, 999.3 µs per row over the first third of the rows "
+                   "and 1.002 ms over the last (+0.3 %)"),
+    ("to500", "the sample rate changes mid-way (1000 Hz then 500 Hz; at t = "),
+    ("dropevery1000", "a dropped sample (or a clock rate that drifts)?"),
+])
+def test_millis_stamps_that_are_no_one_rate_are_refused_for_what_they_are(flight_1k, tmp_path,
+                                                                          case, needle):
+    """Findings R6-2 (its ms.py, P = 0.9993 ms): the chip 0.3 % slower in the second half (a
+    warming oscillator), the logger switched to 500 Hz mid-way, one sample lost every 1000
+    rows — each refused "sort the rows or remove duplicates"; now one line naming the cause."""
+    _, fine, _ = flight_1k
+    n = 19996
+    period = 0.9993e-3
+    k = np.arange(n)
+    t = 0.0003 + k * period
+    half = n // 2
+    if case == "rate0.3pct":
+        t = np.where(k < half, t, t[half] + (k - half) * period * 1.003)
+    elif case == "to500":
+        t = np.where(k < half, t, t[half] + (k - half) * 2 * period)
+    else:
+        t = np.delete(t, np.arange(500, n, 1000))
+    p = tmp_path / f"ms_{case}.csv"
+    _with_t(fine, p, _millis(t))
+    proc = run_here("info", str(p), check=False)
+    assert_one_line_error(proc, needle)
+    assert "duplicates" not in proc.stderr
+
+
+def test_repeats_of_rows_that_differ_are_no_duplicates(flight_1k, tmp_path):
+    """Samples read from the FIFO four at a time, each burst stamped once when read (its
+    latency 0–0.3 ms): a stamp repeated on rows that differ, its steps no clock's near the
+    stamps' resolution — refused naming that, not as duplicates."""
+    _, fine, _ = flight_1k
+    k = np.arange(4000)
+    t = (k // 4) * 4e-3 + np.random.default_rng(2).uniform(0, 3e-4, 1000)[k // 4]
+    p = tmp_path / "burst.csv"
+    _with_t(fine, p, t, "%.6f")
+    proc = run_here("info", str(p), check=False)
+    assert_one_line_error(proc, "on rows that differ (no duplicates), on 3000 rows",
+                          "several samples share a stamp")
+    assert "remove duplicates" not in proc.stderr

@@ -224,10 +224,12 @@ def _edge(d: np.ndarray, lo: int, hi: int, before: float, after: float) -> int:
     return lo + int(np.argmax(score))
 
 
-QUANTUM_PERIOD_RANGE = (0.9, 1.0)
+QUANTUM_PERIOD_RANGE = (0.9, 1.1)
 """Mean step / quantum of timestamps whose resolution is the sample period (:func:`quantised_timebase`):
-a clock a little fast for its stamps' resolution (an MPU-6050 within 10 % of a 1 kHz rate
-stamped by ``millis()``), so that two samples now and then share a stamp."""
+a clock within 10 % of its stamps' resolution (an MPU-6050 near a 1 kHz rate stamped by
+``millis()``): a little fast, so that two samples now and then share a stamp, or a little slow
+with the stamp taken when the sample is read, whose latency puts a repeat beside a two-quanta
+step now and then (findings R6-2)."""
 QUANTUM_TOLERANCE = 0.01
 """How near an integer number of quanta every step must be (a decimal number's binary error,
 not a clock's jitter)."""
@@ -238,9 +240,10 @@ half a quantum more allows for the stamping's own jitter (a stamp taken when the
 read, a tie rounded either way). A sample dropped mid-way widens it to about two quanta, a
 gap to its length."""
 NET_REPEATS_MIN = 3
-"""The fewest quanta the clock must fall behind its stamps over the file (rows − 1 − span / q:
-the repeats a regular clock makes, less the longer steps jitter pairs with them) for the
-line to place every sample: with one such repeat the stamps allow lines a sample apart at
+"""The fewest quanta the clock must fall behind (or, a slow clock, ahead of) its stamps over
+the file (|rows − 1 − span / q|: the repeats a fast clock makes, or the two-quanta steps a
+slow one does, less those the stamping's jitter pairs with the others) for the line to place
+every sample: with one such repeat the stamps allow lines a sample apart at
 the ends; from three the instants are within a quarter of a sample peak to peak (simulated
 floor and round quantisation, 1000–50 000 rows, clocks 0.01–9 % fast, stamp jitter up to
 0.2 quantum; about 0.8 / this number of a sample)."""
@@ -280,7 +283,12 @@ class QuantisedTime:
     least-squares line (−1 when none)."""
     behind_quanta: int
     """How many quanta the clock fell behind the stamps over the rows (rows − 1 − span / q,
-    a gap's steps left out)."""
+    a gap's steps left out; negative: a slow clock, ahead of them)."""
+    periods_s: tuple[float, float] | None = None
+    """For :data:`STRAY`: the stamps' step per row fitted on the first and on the last third
+    of the rows, s, when they drift apart by more than ``RATE_DRIFT_QUANTA`` quanta over a
+    third (the clock's rate changes: :func:`rate_drift`); None otherwise (a dropped
+    sample?)."""
 
 
 def quantised_timebase(t: np.ndarray) -> QuantisedTime | None:
@@ -320,14 +328,14 @@ def quantised_timebase(t: np.ndarray) -> QuantisedTime | None:
     repeats = int(zero.sum())
     nan = float("nan")
     if period >= hi * q:  # zeros beside longer steps: rows duplicated, not a fine clock
-        return None
+        return None  # (or a resolution finer than these samples' spacing)
     if period < lo * q:
         return QuantisedTime(q, period, repeats, first, None, nan, nan, COARSER, -1, 0)
     gap = np.flatnonzero(~short)
     if gap.size:
         return QuantisedTime(q, period, repeats, first, None, nan, nan, GAP, int(gap[0]) + 1, 0)
     behind = int(round(d.size - float(t[-1] - t[0]) / q))
-    if behind < NET_REPEATS_MIN:
+    if abs(behind) < NET_REPEATS_MIN:
         return QuantisedTime(q, period, repeats, first, None, nan, nan, FEW, -1, behind)
     k = np.arange(t.size, dtype=np.float64)
     k -= k.mean()
@@ -335,11 +343,33 @@ def quantised_timebase(t: np.ndarray) -> QuantisedTime | None:
     slope = float(np.dot(k, tc) / np.dot(k, k))
     band, worst = _band(k, tc, slope, q)
     if band > BAND_QUANTA * q:
-        return QuantisedTime(q, period, repeats, first, None, band, nan, STRAY, worst, behind)
+        return QuantisedTime(q, period, repeats, first, None, band, nan, STRAY, worst, behind,
+                             rate_drift(t, q))
     fit = k * slope
     fit += float(t.mean())
     return QuantisedTime(q, slope, repeats, first, fit, band, float(np.abs(t - fit).max()),
                          "", -1, behind)
+
+
+RATE_DRIFT_QUANTA = 3.0
+""":func:`rate_drift`: how far (in quanta) the lines of the first and the last third of the rows
+must drift apart over a third for a changed rate."""
+
+
+def rate_drift(t: np.ndarray, q: float) -> tuple[float, float] | None:
+    """The step per row of ``t`` on its first and on its last third of the rows (least
+    squares), when the two lines drift apart by more than ``RATE_DRIFT_QUANTA`` quanta over a
+    third: a clock whose rate changed (a warming oscillator), not a dropped sample, which
+    moves a third's slope by at most 1.5 quanta per third's length. None otherwise."""
+    m = t.size // 3
+    if m < 10:
+        return None
+    k = np.arange(m, dtype=np.float64)
+    k -= k.mean()
+    kk = float(np.dot(k, k))
+    a = float(np.dot(k, t[:m] - t[:m].mean()) / kk)
+    b = float(np.dot(k, t[-m:] - t[-m:].mean()) / kk)
+    return (a, b) if abs(b - a) * m > RATE_DRIFT_QUANTA * q else None
 
 
 def _band(k: np.ndarray, tc: np.ndarray, slope: float, q: float) -> tuple[float, int]:

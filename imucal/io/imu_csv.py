@@ -425,13 +425,19 @@ def _sample_instants(t: np.ndarray, path: Path, df: pd.DataFrame
     from imucal.algo.timebase import COARSER, FEW, GAP, quantised_timebase
 
     qt = quantised_timebase(t)
-    if qt is None or _duplicated_rows(df, d):
+    if (d < 0).any() or _duplicated_rows(df, d):
         check_time(t, path)
         return t, None  # (not reached: check_time refuses a step that is not positive)
+    if qt is None:  # repeats of rows that differ, but not of a clock near the stamps' step
+        check_rate_changes(t, path)  # (a logger switched to 500 Hz: that is the cause)
+        _coarse_stamps(t, path)
+    assert qt is not None  # (_coarse_stamps refuses)
     line = qt.first_repeat + 3  # the second of the two rows (the header is line 1)
     where = f"t repeats at line {line} ({t[qt.first_repeat]:.6g} twice)"
     q = float(f"{qt.quantum_s:.3g}")  # (a decimal step's binary error off)
     res = _duration(q)
+    if qt.t is None and qt.why_not != COARSER:
+        check_rate_changes(t, path)  # (a logger switched to 500 Hz: that is the cause)
     if qt.why_not == COARSER:
         raise ImucalError(
             f"{path}: {where}: its resolution ({res}) is coarser than the sample period "
@@ -440,11 +446,12 @@ def _sample_instants(t: np.ndarray, path: Path, df: pd.DataFrame
         i = qt.why_at
         why = {GAP: lambda: f"a step of {_duration(t[i] - t[i - 1])} at line {i + 2}, samples "
                             "missing that such stamps cannot count",
-               FEW: lambda: f"the clock falls only {qt.behind_quanta} × {res} behind the "
-                            "stamps over the file, too few repeats to place the rows"}.get(
+               FEW: lambda: f"the clock drifts only {abs(qt.behind_quanta)} × {res} "
+                            f"{'behind' if qt.behind_quanta >= 0 else 'ahead of'} the stamps "
+                            "over the file, too few repeats to place the rows"}.get(
             qt.why_not, lambda: f"the stamps stray {_duration(qt.band_s)} from every straight "
-                                f"line against the row number, most at line {i + 2}: a "
-                                "dropped sample?")()
+                                f"line against the row number, most at line {i + 2}: "
+                                + _stray_cause(qt.periods_s))()
         raise ImucalError(
             f"{path}: {where}: its resolution ({res}) is the sample period; log micros() or "
             f"more decimals (the rows cannot be read as evenly spaced samples: {why})")
@@ -454,6 +461,32 @@ def _sample_instants(t: np.ndarray, path: Path, df: pd.DataFrame
         f"the rows were read as evenly spaced samples, their instants a straight-line fit of t "
         f"against the row number ({1.0 / qt.period_s:.6g} Hz, each within "
         f"{_duration(qt.residual_max_s)} of its stamp); log micros() or more decimals")
+
+
+def _stray_cause(periods: tuple[float, float] | None) -> str:
+    """Why quantised stamps fit no straight line: the clock's rate changed (the steps per row
+    of the first and the last third differ), or a dropped sample."""
+    if periods is None:
+        return "a dropped sample (or a clock rate that drifts)?"
+    a, b = periods
+    return (f"the clock's rate changes, {_duration(a)} per row over the first third of the "
+            f"rows and {_duration(b)} over the last ({(b / a - 1) * 100:+.2g} %); split the "
+            "file where it changes")
+
+
+def _coarse_stamps(t: np.ndarray, path: Path) -> None:
+    """Refuse a t that repeats on rows that differ (no duplicates), when its steps are not
+    those of a clock near the stamps' resolution (:func:`imucal.algo.timebase.quantised_timebase`
+    returned None: steps of several sizes beside the repeats), in one line naming that:
+    samples read in bursts and stamped once per burst, or stamps too coarse for them."""
+    d = np.diff(t)
+    i = int(np.flatnonzero(d == 0)[0]) + 1
+    raise ImucalError(
+        f"{path}: t repeats at line {i + 2} ({t[i]:.6g} twice) on rows that differ (no "
+        f"duplicates), on {int((d == 0).sum())} rows, beside steps of "
+        f"{_duration(float(np.min(d[d > 0])))} to {_duration(float(np.max(d)))}: several "
+        "samples share a stamp (read in a burst and stamped once?); t must give each sample "
+        "its own instant (stamp each sample, e.g. micros(), or more decimals)")
 
 
 def _duplicated_rows(df: pd.DataFrame, d: np.ndarray) -> bool:
@@ -521,8 +554,8 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
         accel *= _FRD_SIGNS
         gyro *= _FRD_SIGNS
     has_temp = "temp" in cols and df[cols["temp"]].notna().any()  # an empty column: no temp
-    temp, temp_note = _temperature(df, cols, t, path) if has_temp else (None, None)
-    warned = [w for w in (cut, stepped) if w]
+    temp, temp_note, held = _temperature(df, cols, t, path) if has_temp else (None, None, None)
+    warned = [w for w in (cut, stepped, held) if w]
     if temp is not None:
         hot = check_temperature(temp, path)
         if hot:
@@ -539,38 +572,84 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
 
 
 SPARSE_TEMP_SPREAD = 2.0
-"""A ``temp`` filled on under half the rows (a sensor reporting °C at 1 Hz into a 200 Hz log) is
-interpolated onto the samples when its filled rows are spread regularly: no interval between
-them (nor before the first or after the last) over this many times their median interval,
-which is at most ``SPARSE_TEMP_MAX_S`` (docs/conventions.md §3.1)."""
+"""A ``temp`` filled on a regular share of the rows (a sensor reporting °C at 1 Hz into a 200 Hz
+log, or at 100 Hz on every other row) is interpolated onto the samples when its filled rows
+are spread regularly: every second row or sparser (the median of their spacing in rows) and no
+interval between them over this many times their median interval, which is at most
+``SPARSE_TEMP_MAX_S`` (docs/conventions.md §3.1)."""
 SPARSE_TEMP_MAX_S = 10.0
+SPARSE_TEMP_END_MAX_S = 60.0
+"""Before the first and after the last reading of such a column its value is held (as a PX4
+log's temperature is); an end without a reading longer than ``SPARSE_TEMP_SPREAD`` intervals
+is held with a warning up to this long, s (a sensor's first reading some seconds in), and
+refused beyond it, naming it."""
+SPARSE_TEMP_HOLD_C = 0.5
+"""...and only while the temperature would not move more than this there, °C: the slope of its
+nearest ``SPARSE_TEMP_SLOPE_READINGS`` readings times the end's length (a warm-up's first
+seconds are refused, not held flat)."""
+SPARSE_TEMP_SLOPE_READINGS = 10
 
 
 def _temperature(df: pd.DataFrame, cols: dict, t: np.ndarray, path: Path
-                 ) -> tuple[np.ndarray, str | None]:
-    """The ``temp`` column, and a note when it was filled on a regular minority of the rows
-    and interpolated linearly onto the others (as a PX4 log's temperature is, session 6
-    T6-11); a column with a few empty cells is refused as any column is (fix those rows)."""
+                 ) -> tuple[np.ndarray, str | None, str | None]:
+    """The ``temp`` column, a note when it was filled on a regular share of the rows and
+    interpolated linearly onto the others (as a PX4 log's temperature is, session 6 T6-11),
+    and a warning when it was held over a long end without a reading (findings R6-6); a
+    column with a few empty cells among filled ones is refused as any column is (fix those
+    rows)."""
     values = _numeric(df, cols, "temp", path, missing_ok=True)
     filled = np.flatnonzero(np.isfinite(values))
     n = values.size
-    if filled.size == n or 2 * filled.size >= n:
-        return _numeric(df, cols, "temp", path), None  # full, or the rows to fix are named
+    sparse = filled.size >= 2 and float(np.median(np.diff(filled))) >= 2
+    if filled.size == n or (not sparse and 2 * filled.size >= n):
+        return _numeric(df, cols, "temp", path), None, None  # full, or the rows to fix named
+    empty = f"{path}: temp is empty on {n - filled.size} of {n} rows"
+    fix = "fill it, or drop the temp column"
+    if filled.size < 2:
+        raise ImucalError(f"{empty}: {fix}")
     tf = t[filled]
+    if not sparse:  # filled on neighbouring rows (a stretch), not one every few rows
+        raise ImucalError(f"{empty}: its readings are on neighbouring rows (within t = "
+                          f"{tf[0]:.6g} … {tf[-1]:.6g} s), not one every few rows over the "
+                          f"file; {fix}")
     steps = np.diff(tf)
-    step = float(np.median(steps)) if steps.size else float("inf")
-    ends = np.array([tf[0] - t[0], t[-1] - tf[-1]]) if filled.size else np.array([np.inf])
-    if filled.size < 2 or not step <= SPARSE_TEMP_MAX_S or \
-            max(float(steps.max()), float(ends.max())) > SPARSE_TEMP_SPREAD * step:
-        spread = "" if filled.size < 2 else \
-            f", at irregular times (every {_duration(step)} typically, up to " \
-            f"{_duration(max(float(steps.max()), float(ends.max())))} apart or from an end)"
+    step = float(np.median(steps))
+    wide, narrow = int(np.argmax(steps)), int(np.argmin(steps))
+    # the interval furthest from the median, either way (a hole, or readings bunched)
+    j = wide if steps[wide] * steps[narrow] >= step * step else narrow
+    if not (step / SPARSE_TEMP_SPREAD <= float(steps[j]) <= SPARSE_TEMP_SPREAD * step):
         raise ImucalError(
-            f"{path}: temp is empty on {n - filled.size} of {n} rows{spread}: fill it, or drop "
-            "the temp column")
+            f"{empty}, at irregular times: its readings come every {_duration(step)} "
+            f"typically, but {_duration(float(steps[j]))} apart at t = {tf[j]:.6g} … "
+            f"{tf[j + 1]:.6g} s; {fix}")
+    if not step <= SPARSE_TEMP_MAX_S:
+        raise ImucalError(f"{empty}: its readings come every {_duration(step)}, further apart "
+                          f"than the {SPARSE_TEMP_MAX_S:g} s it is interpolated over; {fix}")
+    head, tail = float(tf[0] - t[0]), float(t[-1] - tf[-1])
+    bare = [f"the {which} {_duration(v)}" for which, v in (("first", head), ("last", tail))
+            if v > SPARSE_TEMP_SPREAD * step]
+    said = (f"no reading in {' and '.join(bare)} (its readings every {_duration(step)} "
+            "lie between)")
+    if max(head, tail) > SPARSE_TEMP_END_MAX_S:
+        raise ImucalError(f"{empty}: {said}, longer than the {SPARSE_TEMP_END_MAX_S:g} s it "
+                          f"is held; cut those rows, {fix}")
+    m = min(SPARSE_TEMP_SLOPE_READINGS, filled.size)
+    for which, bare_s, part in (("first", head, slice(0, m)), ("last", tail, slice(-m, None))):
+        if bare_s <= SPARSE_TEMP_SPREAD * step:
+            continue
+        slope = float(np.polyfit(tf[part], values[filled[part]], 1)[0]) if m >= 2 else 0.0
+        if abs(slope) * bare_s > SPARSE_TEMP_HOLD_C:
+            raise ImucalError(
+                f"{empty}: {said}, and it moves {slope:+.2g} °C/s at its {which} readings: "
+                f"held there it would be {abs(slope) * bare_s:.2g} °C off; cut those rows, "
+                f"{fix}")
+    held = None
+    if bare:
+        held = (f"{path.name}: temp has {said}: held at its first and last reading there "
+                f"(it moves under {SPARSE_TEMP_HOLD_C:g} °C over them at its readings' slope)")
     return np.interp(t, tf, values[filled]), (
         f"temp filled on {filled.size} of {n} rows (every {_duration(step)}), interpolated "
-        "linearly onto the samples")
+        "linearly onto the samples"), held
 
 
 COUNT_SPAN = (-32768, 32767)
