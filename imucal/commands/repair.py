@@ -14,6 +14,7 @@ from rich.markup import escape
 from imucal.commands.common import LayoutOption, status_console
 from imucal.errors import ImucalError
 from imucal.session.compression import Layout
+from imucal.session.schema import ROS_IMU_TOPIC
 
 
 def repair_cmd(
@@ -25,6 +26,11 @@ def repair_cmd(
         "--force", help="Replace an existing file at -o (the old file stays until the new "
         "one is complete).")] = False,
     layout: LayoutOption = Layout.BLOCKS,
+    ros_imu: Annotated[bool | None, typer.Option(
+        "--ros-imu/--no-ros-imu", help="Write (or leave out) the per-sample sensor_msgs/Imu "
+        "on /imu/data in the copy; by default it is written when the input has it, "
+        "regenerated from the raw counts for every recovered sample.",
+        show_default=False)] = None,
 ) -> None:
     """Recover a session cut short by a crash, power loss or an unplugged cable, or damaged on
     disk.
@@ -32,7 +38,9 @@ def repair_cmd(
     Every complete chunk whose CRC checks out is kept — also those after a damaged one — and
     written as a complete, indexed file; a damaged chunk is left out (its samples show as
     dropped: the repaired file records what was lost, and `imucal info` shows it). The copy is
-    written in the block layout unless --layout samples (a complete session is converted)."""
+    written in the block layout unless --layout samples (a complete session is converted).
+    A session recorded with --ros-imu keeps its /imu/data channel (made again from the raw
+    counts, so every recovered sample has it)."""
     from imucal.io.output import atomic_output, check_outputs, refuse_existing
     from imucal.session.reader import read_session, truncation_reason
     from imucal.session.writer import write_session
@@ -49,24 +57,33 @@ def repair_cmd(
 
         raise ImucalError(no_samples_reason(
             session, broken, "so there is nothing to repair (nothing was written)"))
+    had_ros_imu = any(c.get("topic") == ROS_IMU_TOPIC for c in session.channels)
+    with_ros_imu = had_ros_imu if ros_imu is None else ros_imu
     with atomic_output(output) as tmp:
-        write_session(tmp, session, extra_metadata=repair_metadata(session, broken.name),
+        write_session(tmp, session, ros_imu=with_ros_imu,
+                      extra_metadata=repair_metadata(session, broken.name,
+                                                     ros_imu=with_ros_imu),
                       layout=Layout(layout).value)
     name, out = escape(broken.name), escape(str(output))
     say = status_console(output)
+    ros_words = ("" if with_ros_imu == had_ros_imu else
+                 f"; {'with' if with_ros_imu else 'without'} /imu/data (sensor_msgs/Imu)")
+    if with_ros_imu and had_ros_imu and session.truncated:
+        ros_words = "; /imu/data written again for every recovered sample"
     if session.truncated:
         from imucal.session.reader import describe_lost
 
         problem = escape(truncation_reason(session))
-        lost = describe_lost(session.lost_messages)
+        lost = describe_lost({k: v for k, v in session.lost_messages.items()
+                              if not (with_ros_imu and k == ROS_IMU_TOPIC)})
         say.print(
             f"[yellow]repaired[/] {name}: {problem}. Recovered {session.samples:,} "
             f"samples ({session.recovered_bytes:,} of {session.file_bytes:,} bytes)"
-            f"{'; lost ' + escape(lost) + ' (recorded in the copy)' if lost else ''}; "
-            f"wrote {out}")
+            f"{'; lost ' + escape(lost) + ' (recorded in the copy)' if lost else ''}"
+            f"{ros_words}; wrote {out}")
     else:
         say.print(f"[green]{name} was complete[/]; wrote the same session to {out} "
-                  f"({session.samples:,} samples, {Layout(layout).value} layout)")
+                  f"({session.samples:,} samples, {Layout(layout).value} layout{ros_words})")
 
 
 def refuse_what_repair_does_not_take(path: Path) -> None:
@@ -96,12 +113,14 @@ def refuse_what_repair_does_not_take(path: Path) -> None:
                       "this file is not one")
 
 
-def repair_metadata(session, name: str) -> dict[str, dict[str, str]]:
+def repair_metadata(session, name: str, ros_imu: bool = False) -> dict[str, dict[str, str]]:
     """The metadata records the repaired copy carries besides the configuration and truth: the
     input's others (a flight log's ``imucal.import`` …) and, for a damaged or unfinished input,
     ``imucal.repair``: what was wrong and how many samples are missing, so the complete copy
     still counts them as dropped (the ones before the first and after the last sample, which
-    its counter cannot show) — docs/session-format.md."""
+    its counter cannot show) — docs/session-format.md. With ``ros_imu`` the copy writes
+    /imu/data again for every recovered sample, so the input's lost /imu/data messages are
+    not lost in the copy (those of lost samples are counted as samples)."""
     from imucal import __version__
     from imucal.session import schema as ss
     from imucal.session.reader import truncation_reason
@@ -115,7 +134,9 @@ def repair_metadata(session, name: str) -> dict[str, dict[str, str]]:
             "lost_before": str(session.lost_before), "lost_after": str(session.lost_after),
             "recovered_bytes": str(session.recovered_bytes),
             "file_bytes": str(session.file_bytes),
-            "lost_messages": json.dumps(session.lost_messages), "by": f"imucal {__version__}"}
+            "lost_messages": json.dumps({k: v for k, v in session.lost_messages.items()
+                                         if not (ros_imu and k == ss.ROS_IMU_TOPIC)}),
+            "by": f"imucal {__version__}"}
     return out
 
 

@@ -1802,7 +1802,8 @@ def damage_message(name: str, reason: str, samples: int, recovered_bytes: int,
 
 
 LOST_WORDS = {ss.SAMPLE_TOPIC: "samples", ss.TRUTH_TOPIC: "ground-truth messages",
-              ss.POSE_TOPIC: "pose annotations"}
+              ss.POSE_TOPIC: "pose annotations",
+              ss.ROS_IMU_TOPIC: "sensor_msgs/Imu messages (/imu/data)"}
 """What a lost message of each channel is, for people."""
 
 
@@ -2037,7 +2038,7 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str
 
 def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]], counter: np.ndarray,
                    truth_counter: np.ndarray | None) -> dict[str, int]:
-    """Messages lost to the damage, per topic of imucal's own channels (samples, truth, poses;
+    """Messages lost to the damage, per topic of imucal's own channels (samples, truth, poses, /imu/data;
     in :data:`LOST_WORDS` order): the verified summary's count minus the messages read, or —
     without one — the messages missing from the kept sequence numbers (imucal's writer numbers
     a channel's messages from 0; after the last kept one nothing can be known); plus the
@@ -2090,6 +2091,14 @@ def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]], counter: np.
             without = len(counter) - int(np.count_nonzero(np.isin(counter, truth_counter)))
         if without > lost.get(ss.TRUTH_TOPIC, 0):
             lost[ss.TRUTH_TOPIC] = without
+    if r.truncated:
+        # /imu/data is one message per sample too, in chunks of its own: a cut that leaves
+        # samples without theirs lost at least those (finding T7-3)
+        for cid, c in r.channels.items():
+            if c.topic == ss.ROS_IMU_TOPIC and cid in r.fixed:
+                without = len(counter) - r.sink_of(cid).n
+                if without > lost.get(ss.ROS_IMU_TOPIC, 0):
+                    lost[ss.ROS_IMU_TOPIC] = without
     order = list(LOST_WORDS)
     return dict(sorted(lost.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order
                                                       else len(order), kv[0])))
