@@ -2,9 +2,11 @@
 correlation) — speed against the bounded nonlinear solver on the same curves, accuracy of N, K
 (and B) over many simulated still recordings with the coverage of the reported 68 % intervals,
 the noise fit's start when the sensor's filter is unknown (a CSV, a flight log) against the
-session's recorded DLPF, and `imucal drift` of 1 h at 1 kHz end to end (target ≤ 5 s).
+session's recorded DLPF, the Gauss–Markov term against truth (with it and without it), and
+`imucal drift` of 1 h at 1 kHz end to end (target ≤ 5 s).
 
-    python bench/bench_noise.py [--seeds 20] [--lowpass-seeds 3] [--skip-drift]
+    python bench/bench_noise.py [--seeds 20] [--lowpass-seeds 3] [--gm-seeds 5] [--skip-drift]
+    python bench/bench_noise.py --only-gm | --only-drift
 """
 
 from __future__ import annotations
@@ -156,6 +158,69 @@ def unknown_lowpass(seeds: int, duration_s: float = 60.0) -> None:
                   f"{', '.join(sorted(row[5]))}")
 
 
+GM_CASES = ((0.05, 2e-3), (0.2, 1e-3), (0.5, 2e-3))
+"""(correlation time s, gyro σ rad/s) of the Gauss–Markov cases: white noise at the datasheet
+density (8.73e-5 rad/s/√Hz) beneath, 1 kHz, no filter (findings R6-3's CSVs)."""
+
+
+def gauss_markov(seeds: int, duration_s: float = 120.0, rate: float = 1000.0) -> None:
+    """The Gauss–Markov term against truth: white noise plus a first-order Gauss–Markov bias
+    (the simulator's process, :class:`imucal.sim.sensor_model.GaussMarkov`), fitted from the
+    first τ with the term and without it (the power laws alone, as before it): |N/truth − 1|
+    worst and median, σ and τc over truth (min–max), and how often the term is found; then
+    how often it is found on white + random walk alone (none is there)."""
+    from imucal.sim.sensor_model import GaussMarkov
+
+    white = 8.73e-5
+    print(f"\nGauss–Markov term: {seeds} seeds × 3 axes, {duration_s:g} s at {rate:g} Hz, white "
+          f"{white:.3g} + a Gauss–Markov bias (|N/truth − 1| worst / median; without: the "
+          "power laws alone)")
+    print(f"{'τc s, σ':14s} {'N without':>16s} {'N with':>16s} {'σ/true':>11s} "
+          f"{'τc/true':>11s} {'found':>7s}")
+    n = int(duration_s * rate)
+
+    def worst_median(x: list[float]) -> str:
+        return f"{max(x):7.3f} / {float(np.median(x)):6.3f}"
+
+    def span(x: list[float]) -> str:
+        return f"{min(x):.2f}–{max(x):.2f}" if x else "—"
+
+    for corr, sigma in GM_CASES:
+        with_: list[float] = []
+        without: list[float] = []
+        sig: list[float] = []
+        tc: list[float] = []
+        found = 0
+        for seed in range(seeds):
+            rng = np.random.default_rng([seed, int(corr * 1000)])
+            y = rng.standard_normal((n, 3)) * white_sigma(white, rate)
+            y += GaussMarkov(rng, sigma, corr, 1 / rate).steps(rng, n)
+            r = curves(y, rate)
+            for c in range(3):
+                for on, out in ((True, with_), (False, without)):
+                    f = nm.fit_noise(r.tau, r.adev[:, c], r.edf[:, c],
+                                     nm.NoiseFitSettings(tau_trust_s=duration_s / 10,
+                                                         gauss_markov=on))
+                    v = f.terms["white"].value
+                    out.append(math.inf if v is None else abs(v / white - 1))
+                    g = f.terms["gauss_markov"]
+                    if on and g.value is not None and g.correlation_time_s is not None:
+                        found += 1
+                        sig.append(g.value / sigma)
+                        tc.append(g.correlation_time_s / corr)
+        print(f"{f'{corr:g}, {sigma:.0e}':14s} {worst_median(without):>16s} "
+              f"{worst_median(with_):>16s} {span(sig):>11s} {span(tc):>11s} "
+              f"{found:3d}/{3 * seeds}")
+    false = 0
+    for seed in range(seeds):
+        y = white_rw(np.random.default_rng([seed, 7]), n, rate, white, 2e-5)
+        r = curves(y, rate)
+        false += sum(nm.fit_noise(r.tau, r.adev[:, c], r.edf[:, c],
+                                  nm.NoiseFitSettings(tau_trust_s=duration_s / 10)
+                                  ).terms["gauss_markov"].value is not None for c in range(3))
+    print(f"white + random walk (no hump): the term found on {false}/{3 * seeds} axes")
+
+
 def mpu6050_bandwidths(dlpf: int) -> tuple[float, float]:
     from imucal import mpu6050
 
@@ -197,14 +262,22 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--skip-drift", action="store_true")
     ap.add_argument("--only-drift", action="store_true", help="just the 1 h 1 kHz drift run")
+    ap.add_argument("--gm-seeds", type=int, default=5,
+                    help="seeds of the Gauss–Markov comparison (0: skip it)")
+    ap.add_argument("--only-gm", action="store_true", help="just the Gauss–Markov comparison")
     ap.add_argument("--lowpass-seeds", type=int, default=3,
                     help="seeds of the filter-unknown comparison (0: skip it)")
     a = ap.parse_args()
+    if a.only_gm:
+        gauss_markov(a.gm_seeds)
+        return
     if not a.only_drift:
         speed()
         accuracy(a.seeds)
         if a.lowpass_seeds:
             unknown_lowpass(a.lowpass_seeds)
+        if a.gm_seeds:
+            gauss_markov(a.gm_seeds)
     if not a.skip_drift:
         drift_1khz()
 

@@ -132,6 +132,9 @@ class NoiseFitSettings:
     """Confidence level of the reported intervals."""
     bound_confidence: float = 0.95
     """Confidence of the upper bound given for a term the curve does not resolve."""
+    gauss_markov: bool = True
+    """Look for a Gauss–Markov hump (False: the power laws alone, as before that term;
+    bench/bench_noise.py compares the two)."""
 
 
 DEFAULT_NOISE_FIT = NoiseFitSettings()
@@ -372,7 +375,8 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
     # a hump must be one: out of the white noise, dominating over min_flat_span, into its
     # own tail, and strongly needed; the others are no candidates at all
     humps = []
-    for cand in sorted(_gauss_markov_candidates(t, settings, candidate), key=lambda f: f.ic):
+    found = _gauss_markov_candidates(t, settings, candidate) if settings.gauss_markov else []
+    for cand in sorted(found, key=lambda f: f.ic):
         why = _hump_doubt(grid, cand.theta, cand.corr_s, settings, best_base - cand.ic,
                           (t, var, nu, kappa))
         if why:
