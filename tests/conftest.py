@@ -209,6 +209,16 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(2 * np.arccos(d))
 
 
+def yaw_drift_deg(q: np.ndarray, q_true: np.ndarray) -> float:
+    """The largest heading error against the truth over the recording, from its start's, deg
+    (the yaw of q ⊗ q_true*, unwrapped)."""
+    from imucal.algo import quaternion as quat
+
+    _, _, y = quat.to_euler(quat.multiply(q, quat.conjugate(q_true)))
+    y = np.degrees(np.unwrap(y))
+    return float(np.abs(y - y[0]).max())
+
+
 @contextlib.contextmanager
 def writer_before_checksums():
     """imucal's session writer as it was before the metadata checksums and the data-section CRC

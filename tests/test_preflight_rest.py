@@ -13,19 +13,13 @@ import math
 
 import numpy as np
 import pytest
+from conftest import yaw_drift_deg
 
-from imucal.algo import quaternion as quat
 from imucal.algo.attitude.offline_bias import first_rest, holds_one_rate, initial_bias
 from imucal.analysis.fuse import fuse, inclination_rmse_deg
 from imucal.analysis.fuse_settings import fuse_settings
 from imucal.sim.simulator import SimSettings, simulate
 from imucal.sim.truth import calibrated_with_truth, with_slow_turn
-
-
-def _yaw_drift_deg(q, q_true) -> float:
-    _, _, y = quat.to_euler(quat.multiply(q, quat.conjugate(q_true)))
-    y = np.degrees(np.unwrap(y))
-    return float(np.abs(y - y[0]).max())
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +90,7 @@ def test_every_pre_flight_method_with_a_slow_turn_at_the_start_is_as_without(fli
         rt = inclination_rmse_deg(turned.q[after], dd.truth_q[after])
         assert rt < 1.05 * rb + 0.02, (m, rt, rb)
         if m != "complementary":  # its small-angle form's yaw is not a filter's heading
-            yb, yt = _yaw_drift_deg(base.q, d.truth_q), _yaw_drift_deg(turned.q, dd.truth_q)
+            yb, yt = yaw_drift_deg(base.q, d.truth_q), yaw_drift_deg(turned.q, dd.truth_q)
             assert yt < yb + 0.5, (m, yt, yb)
     for m in ("quaternion", "smoother"):
         r = fuse(dd, fuse_settings(m))

@@ -9,8 +9,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import yaw_drift_deg
 
-from imucal.algo import quaternion as quat
 from imucal.algo.temperature_model import PolynomialModel
 from imucal.analysis.fuse import fuse
 from imucal.analysis.fuse_settings import fuse_settings
@@ -25,12 +25,6 @@ from imucal.sim.simulator import SimSettings, simulate
 
 OFFSET_DPS = 0.3
 """The static gyro bias left off, as imucal.sim.truth.calibrated_with_truth leaves it."""
-
-
-def _yaw_drift_deg(q: np.ndarray, q_true: np.ndarray) -> float:
-    _, _, y = quat.to_euler(quat.multiply(q, quat.conjugate(q_true)))
-    y = np.degrees(np.unwrap(y))
-    return float(np.abs(y - y[0]).max())
 
 
 def _with_tempcal(path, slope_error_dps_per_c: float, seed: int):
@@ -85,7 +79,7 @@ def test_quaternion_filter_after_a_tempcal_learns_no_slope_from_noise(tmp_path, 
     e_new = float(np.abs(new.bias[sel] - truth[sel]).max())
     e_old = float(np.abs(old.bias[sel] - truth[sel]).max())
     assert e_new < 6e-4 and e_new < 0.5 * e_old, (e_new, e_old)
-    assert _yaw_drift_deg(new.q, d.truth_q) <= _yaw_drift_deg(vqf.q, d.truth_q)
+    assert yaw_drift_deg(new.q, d.truth_q) <= yaw_drift_deg(vqf.q, d.truth_q)
     assert inclination_rmse_deg(new.q, d.truth_q) <= 1.02 * inclination_rmse_deg(old.q,
                                                                                  d.truth_q)
 
@@ -108,6 +102,6 @@ def test_smoother_after_a_tempcal_learns_no_slope_from_noise(tmp_path, seed):
     sel = d.t > d.t[0] + 10.0
     e_new = float(np.abs(new.bias[sel] - truth[sel]).max())
     e_old = float(np.abs(old.bias[sel] - truth[sel]).max())
-    y_new, y_old = _yaw_drift_deg(new.q, d.truth_q), _yaw_drift_deg(old.q, d.truth_q)
+    y_new, y_old = yaw_drift_deg(new.q, d.truth_q), yaw_drift_deg(old.q, d.truth_q)
     assert e_new < min(e_old, 6e-4) and y_new < 0.5 * y_old, (e_new, e_old, y_new, y_old)
-    assert y_new <= _yaw_drift_deg(off.q, d.truth_q)
+    assert y_new <= yaw_drift_deg(off.q, d.truth_q)
