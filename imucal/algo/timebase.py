@@ -22,11 +22,15 @@ class Timebase:
     """True if t comes from the counter fit; False if the raw timestamps were used."""
 
 
-def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray) -> Timebase:
+def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray,
+                 host_stamped: bool = False) -> Timebase:
     """Sample instants (s) from an unwrapped int64 counter and device timestamps (µs).
 
     Uses the counter fit when its residuals are below a quarter period (a regular sample clock);
-    otherwise the timestamps themselves."""
+    otherwise the timestamps themselves. ``host_stamped``: the stamps are the host's arrival
+    times (a text sketch read over USB serial): the latency only ever delays them, in bursts
+    far over a quarter period, so when the plain fit fails the instants are taken under the
+    earliest arrivals (:func:`fit_arrival_floor`)."""
     c = np.asarray(counter, dtype=np.int64)
     ts = np.asarray(device_time_us, dtype=np.float64) * 1e-6
     n = c.size
@@ -55,7 +59,71 @@ def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray) -> Timebase:
     if rms < 0.25 * slope:
         x *= slope
         return Timebase(x, slope, rms, True)
+    if host_stamped:
+        floor = fit_arrival_floor(x, y, slope)
+        if floor is not None:
+            return floor
     return Timebase(y, slope, rms, False)
+
+
+ARRIVAL_WINDOW_S = 0.5
+"""How far ahead :func:`fit_arrival_floor` looks for a less delayed arrival: longer than a
+USB adapter's packet or a host's stall."""
+ARRIVAL_MAX_LATENCY_S = 0.25
+"""The largest median delay of the arrival stamps behind the instants under them that is taken
+as latency; more is not a sketch printing at a steady rate."""
+
+
+def _floor_period(x: np.ndarray, y: np.ndarray, period_s: float, w: int) -> float:
+    """The period of the earliest arrivals: a straight line through each ``w``-sample block's
+    least delayed line (refitted without blocks more than three median deviations above it, a
+    stall or a counter slip), or ``period_s`` when too few blocks."""
+    k = x.size // w
+    if k < 4:
+        return period_s
+    r = y - period_s * x
+    at = np.argmin(r[: k * w].reshape(k, w), axis=1) + np.arange(k) * w
+    xs, rs = x[at], r[at]
+    keep = np.ones(k, bool)
+    b = 0.0
+    for _ in range(3):
+        b, a = np.polyfit(xs[keep], rs[keep], 1)
+        dev = np.abs(rs - (a + b * xs))
+        keep = dev <= 3.0 * float(np.median(dev[keep])) + 1e-9
+        if keep.sum() < 4:
+            return period_s
+    out = period_s + float(b)
+    return out if out > 0 else period_s
+
+
+def fit_arrival_floor(x: np.ndarray, y: np.ndarray, period_s: float) -> Timebase | None:
+    """Sample instants under host arrival stamps, or None when they are not latency.
+
+    ``x`` counter steps from the first sample, ``y`` arrival stamps (s) from the first one,
+    ``period_s`` the plain fit's period. A line arrives after it was sampled, never before, so
+    with samples ``period_s`` apart sample i was taken no later than any later line's arrival
+    less the periods between them: the instant is the least of those bounds over the next
+    :data:`ARRIVAL_WINDOW_S` (a forward running minimum). Lines the counter misses or counts
+    twice (a text sketch's merged or split lines) only shift the bounds after them, so the
+    estimate recovers within the window. The instants strictly increase (a step of at least a
+    microsecond) and never come after their own arrival."""
+    from scipy.ndimage import minimum_filter1d
+
+    n = x.size
+    w = int(np.clip(round(ARRIVAL_WINDOW_S / period_s), 2, 1 << 16))
+    if n < 8:
+        return None
+    period_s = _floor_period(x, y, period_s, w)
+    z = y - period_s * x
+    # window [i, i + w − 1]: scipy centres it (i − w//2 …), a negative origin moves it ahead
+    floor = minimum_filter1d(z, size=w, mode="nearest", origin=-(w // 2))
+    t = floor + period_s * x
+    delay = y - t
+    if float(np.median(delay)) > ARRIVAL_MAX_LATENCY_S:
+        return None
+    steps = np.maximum(np.diff(t), 1e-6)
+    t = np.concatenate(([0.0], np.cumsum(steps)))
+    return Timebase(t, period_s, float(np.sqrt(np.mean(delay * delay))), True)
 
 
 GAP_EXTRAPOLATION_S = 0.05

@@ -154,7 +154,12 @@ class SerialTextSource:
     away from both its neighbours while they agree (a corrupted digit) is refused. A sketch that
     prints its own sample number first (a column that counts up by one) has it used as the
     counter, so lost lines are counted exactly. Every refused line is a loss: it advances the
-    counter, so it shows as dropped. `imucal info` marks such a session unverified."""
+    counter, so it shows as dropped. `imucal info` marks such a session unverified.
+
+    Each line is stamped when it arrived: the lines of one read (a USB-serial adapter delivers
+    them in packets) are spread back from the read's time at the nominal period, never before
+    the previous line's stamp, so the stamps strictly increase (finding T7-5); the line held back
+    for the neighbour check keeps its own stamp."""
 
     SPIKE_COUNTS = 4096
     """A jump of 1/16 of the int16 span, away from both neighbours while they agree within half
@@ -171,8 +176,8 @@ class SerialTextSource:
         self.sequence: bool | None = None
         """Whether the first field is the sketch's own sample number (decided on the first
         lines)."""
-        self._start: list[tuple[int, tuple[int, ...]]] = []
-        self._held: tuple[int, tuple[int, ...]] | None = None
+        self._start: list[tuple[int, tuple[int, ...], tuple[int, int]]] = []
+        self._held: tuple[int, tuple[int, ...], tuple[int, int]] | None = None
         """The last line, waiting for the next one to judge it against both neighbours."""
         self._prev: tuple[int, ...] | None = None
         self._last_seq: int | None = None
@@ -181,6 +186,20 @@ class SerialTextSource:
                                    source="serial-text", host=_hostname(), start_time=_iso_now(),
                                    note="text lines; counter and time from the host")
         self.t0 = time.monotonic_ns()
+        self._period_ns = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
+        self._last_mono_ns = self.t0
+
+    def _stamps(self, m: int) -> list[tuple[int, int]]:
+        """(device µs since the start, host log ns) of the ``m`` complete lines of one read:
+        the last at the read's time, the others back from it at the nominal period, none at
+        or before the previous line's (1 µs apart at least)."""
+        mono, wall = time.monotonic_ns(), _now_ns()
+        out = []
+        for j in range(m):
+            at = max(mono - (m - 1 - j) * self._period_ns, self._last_mono_ns + 1000)
+            self._last_mono_ns = at
+            out.append(((at - self.t0) // 1000, wall - (mono - at)))
+        return out
 
     def read(self, timeout: float = 0.1) -> Chunk | None:
 
@@ -189,18 +208,18 @@ class SerialTextSource:
             return None
         lines = (self.partial + data).split(b"\n")
         self.partial = lines.pop()
+        lines = [ln for ln in lines if ln.strip()]
+        stamps = self._stamps(len(lines))
         bad0 = self.bad_lines
-        rows: list[tuple[int, tuple[int, ...]]] = []
-        for ln in lines:
-            if not ln.strip():
-                continue
+        rows: list[tuple[int, tuple[int, ...], tuple[int, int]]] = []
+        for ln, stamp in zip(lines, stamps, strict=True):
             index = self.n  # every line received counts: a refused one is a loss
             self.n += 1
             v = sp.parse_text_line(ln.decode("ascii", "replace"), max_fields=8)
             if v is None:
                 self.bad_lines += 1
                 continue
-            rows.extend(self._check(index, v))
+            rows.extend(self._check(index, v, stamp))
         events = []
         if self.bad_lines > bad0:
             events.append(f"{self.bad_lines} text line(s) refused so far (malformed or "
@@ -211,38 +230,41 @@ class SerialTextSource:
                 else None
         return self._chunk(rows, events)
 
-    def _chunk(self, rows: list[tuple[int, tuple[int, ...]]], events: list[str]) -> Chunk:
+    def _chunk(self, rows: list[tuple[int, tuple[int, ...], tuple[int, int]]],
+               events: list[str]) -> Chunk:
         n = len(rows)
         raw = np.zeros((n, 7), np.int16)
-        a = np.array([v for _, v in rows], dtype=np.int64)
+        a = np.array([v for _, v, _s in rows], dtype=np.int64)
         raw[:, 0:3] = a[:, 0:3]
         raw[:, 4:7] = a[:, 3:6]
         if a.shape[1] == 7:
             raw[:, 3] = a[:, 6]
         else:  # no temperature column: 25 °C
             raw[:, 3] = int(round((25.0 - mpu6050.TEMP_OFFSET_C) * mpu6050.TEMP_SENSITIVITY))
-        counter = np.array([c for c, _ in rows], dtype=np.uint64).astype(np.uint32)
-        now = time.monotonic_ns()
-        dev = np.full(n, (now - self.t0) // 1000, np.uint64)
-        return Chunk(raw, counter, dev, np.full(n, _now_ns(), np.uint64), events)
+        counter = np.array([c for c, _, _s in rows], dtype=np.uint64).astype(np.uint32)
+        dev = np.array([d for _, _, (d, _w) in rows], dtype=np.uint64)
+        log = np.array([w for _, _, (_d, w) in rows], dtype=np.uint64)
+        return Chunk(raw, counter, dev, log, events)
 
-    def _check(self, index: int, v: tuple[int, ...]) -> list[tuple[int, tuple[int, ...]]]:
-        """Judge one parsed line; returns the lines that are now accepted (counter, values)."""
+    def _check(self, index: int, v: tuple[int, ...], stamp: tuple[int, int]
+               ) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:
+        """Judge one parsed line (its arrival ``stamp``); returns the lines that are now
+        accepted (counter, values, stamp)."""
         if self.layout is None:  # the first lines fix the layout
-            self._start.append((index, v))
-            counts = [len(x) for _, x in self._start]
+            self._start.append((index, v, stamp))
+            counts = [len(x) for _, x, _s in self._start]
             if len(self._start) < 5:
                 return []
             self.layout = max(set(counts), key=counts.count)
-            firsts = [x[0] for _, x in self._start if len(x) == self.layout]
+            firsts = [x[0] for _, x, _s in self._start if len(x) == self.layout]
             self.sequence = self.layout in (7, 8) and len(firsts) >= 3 and all(
                 b - a == 1 for a, b in zip(firsts, firsts[1:], strict=False))
             if not self.sequence and self.layout == 8:
                 self.layout = -1  # 8 fields without a sequence column: not a known layout
             start, self._start = self._start, []
             out = []
-            for i, x in start:
-                out.extend(self._check(i, x))
+            for i, x, st in start:
+                out.extend(self._check(i, x, st))
             return out
         if len(v) != self.layout:
             self.bad_lines += 1
@@ -258,7 +280,7 @@ class SerialTextSource:
             self._last_seq = seq
             index = seq
         out = []
-        held, self._held = self._held, (index, v)
+        held, self._held = self._held, (index, v, stamp)
         if held is not None:
             if self._spike(self._prev, held[1], v):
                 self.bad_lines += 1

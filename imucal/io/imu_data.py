@@ -9,7 +9,7 @@ import numpy as np
 
 from imucal import mpu6050
 from imucal.algo.timebase import Timebase, fit_timebase
-from imucal.session.model import SensorConfig, Session, unwrap_counter
+from imucal.session.model import HOST_STAMPED, SensorConfig, Session, unwrap_counter
 from imucal.session.schema import ROS_IMU_TOPIC
 
 
@@ -137,7 +137,8 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
     accelerometer's part of a calibration, issue 19 item 1)."""
     cfg = session.config
     counter = session.unwrapped_counter()
-    tb = fit_timebase(counter, session.device_time_us) if timebase is None else timebase
+    tb = fit_timebase(counter, session.device_time_us,
+                      host_stamped=cfg.source == HOST_STAMPED) if timebase is None else timebase
     rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
     notes = []
     if not tb.fitted and session.samples > 1:

@@ -18,7 +18,7 @@ from imucal.io.output import check_input_file
 from imucal.logs.common import DEFAULT_SELECTION, SourceSelection
 from imucal.session import records as mcap_records
 from imucal.session import schema as ss
-from imucal.session.model import SensorConfig, Session
+from imucal.session.model import HOST_STAMPED, SensorConfig, Session
 from imucal.session.reader import read_session
 
 if TYPE_CHECKING:
@@ -232,7 +232,7 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
                        device_time_us=np.empty(0, session.device_time_us.dtype))  # (fitted)
     del session  # its other arrays (the raw counter, the host's times) before the fit
     release()
-    tb = fit_timebase(counter, device_time_us)
+    tb = fit_timebase(counter, device_time_us, host_stamped=config.source == HOST_STAMPED)
     rate = 1.0 / tb.period_s if tb.period_s and math.isfinite(tb.period_s) else config.rate_hz
     return SessionCounts(tb.t, raw, config, temperature, found, float(rate), kept, tb)
 

@@ -11,6 +11,10 @@ import numpy as np
 
 from imucal import mpu6050
 
+HOST_STAMPED = "serial-text"
+"""The source whose counter and timestamps are the host's (a text sketch's lines stamped as
+they arrive): its instants are fitted under the earliest arrivals (docs/serial-protocol.md)."""
+
 
 @dataclass
 class SensorConfig:
