@@ -296,16 +296,26 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
     return seqs
 
 
+_HEADER_CHECKSUMS: dict[int, int] = {}
+"""The header checksum byte of the LZ4 frame of each content size met (the header's other
+bytes being imucal's): checked once by the LZ4 library (:func:`records.lz4_frame_check`)."""
+
+
 def _frame_headers_ok(frames: np.ndarray, size: np.ndarray) -> bool:
-    """Whether every LZ4 frame header (rows of ``frames``, from the magic) passes its checksum:
-    those of one content size are the same bytes, so each size's is checked once."""
-    for s in np.unique(size).tolist():
-        rows = frames[size == s, :15]
-        if not np.all(rows == rows[0]):
-            return False
-        try:
-            mr.lz4_frame_check(rows[0].tobytes(), s)
-        except ValueError:
+    """Whether every LZ4 frame header (rows of ``frames``, from the magic; FLG, BD and the
+    content size already checked) passes its checksum: the same bytes for one content size,
+    so each size's is checked once."""
+    hc = frames[:, 14]
+    for s in set(size.tolist()):
+        want = _HEADER_CHECKSUMS.get(s)
+        if want is None:
+            head = frames[int(np.argmax(size == s)), :15].tobytes()
+            try:
+                mr.lz4_frame_check(head, s)
+            except ValueError:
+                return False
+            want = _HEADER_CHECKSUMS[s] = head[14]
+        if not np.all(hc[size == s] == want):
             return False
     return True
 
@@ -316,11 +326,16 @@ def _runs(cid: np.ndarray, n: np.ndarray, size: np.ndarray, start: np.ndarray
     each other (another channel's chunks may lie between): each run is decompressed into one
     buffer of equal slots and decoded at once."""
     runs: list[list[int]] = []
-    for c in np.unique(cid).tolist():
-        idx = np.flatnonzero(cid == c)
-        new = (np.diff(n[idx]) != 0) | (np.diff(size[idx]) != 0)
-        new |= start[idx][1:] != start[idx][:-1] + n[idx][:-1]
-        runs += [r.tolist() for r in np.split(idx, np.flatnonzero(new) + 1)]
+    last: dict[int, tuple[list[int], int, int, int]] = {}  # channel -> (run, n, size, next row)
+    for i, (c, k, b, a) in enumerate(zip(cid.tolist(), n.tolist(), size.tolist(), start.tolist(),
+                                         strict=True)):
+        run = last.get(c)
+        if run is not None and run[1:] == (k, b, a):
+            run[0].append(i)
+        else:
+            runs.append([i])
+            run = (runs[-1], k, b, a)
+        last[c] = (run[0], k, b, a + k)
     return runs
 
 
