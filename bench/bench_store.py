@@ -9,8 +9,8 @@ time and peak memory of:
   samples       read_session of the per-sample session (lz4), side by side
   imucal-nocrc  the block session with the CRC check switched off (what the check costs)
   imucal-nometa the same with the metadata records' own checksums unchecked (what they cost)
-  floor         only reading, decompressing and copying each block's arrays once, on 2 threads
-                (no CRC, no checks): what is left of imucal's time beyond that floor
+  floor         a plain reader: each chunk read, decompressed and each block's arrays copied
+                once, on 2 threads (no CRC, no checks, a Python call per array and chunk)
   npload        np.load of the same four arrays from .npy files (one copy from the page cache)
   parquet       pyarrow reading the same arrays from a Parquet file (zstd) to numpy
   mcap          the mcap library's iter_messages over the same file (no payload decoding)
@@ -27,13 +27,18 @@ checksums within it too (finding T15); load ≤ 2.5× np.load, file ≤ 0.7× th
 writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap (per-sample layout: a block
 session has a message per chunk, so iter_messages is no longer the slow peer).
 
-Measured, block revision 2 (times as a base plus uint32 offsets; docs/session-format.md, "Load
-time"), 4 M samples of this session, fresh processes, three interleaved rounds, load average
-8.4–8.8: lz4 (the default) 0.681× the raw arrays, load CPU 0.177–0.187 s = 4.1–4.6× np.load's
-0.041–0.044 s (wall 3.4–7.1×), writing 4.1 M samples/s (10.9 per CPU second); zstd-1 0.557×,
-6.0–8.4×; uncompressed 3.4–4.2×. Revision 1 (whole uint64 times) zstd-3, its default: 0.514×,
-7.1–9.1×. The load target is not met: the reader's per-chunk work and its misaligned copies are
-left (see the docs). The figures before the block layout (10 M samples, per-sample layout, load
+Measured, block revision 2 (times as a base plus uint32 offsets), read by its verified summary
+(docs/session-format.md, "Load time"), 4 M samples of this session, on a machine busy all session
+(load average 10-13 on 2 cores: wall times inflated 3-5x, CPU seconds steadier). Interleaved
+fresh processes, four rounds (load average 10.3-11.6): lz4 (the default) 0.681x the raw arrays,
+load CPU 0.122-0.163 s = 3.4-3.5x np.load's 0.036-0.037 s (wall 5.2x: 0.50 s vs 0.096 s), the
+reader before (7163f5b) 6.6-6.8x; zstd-1 6.3x; uncompressed 2.6-2.7x; revision 1 zstd-3 7.5-7.9x
+(before 10.3-10.6x). This script at load average 12.9-13.0: CPU 0.145 s vs np.load's 0.028 s
+(5.2x), wall 0.566 s vs 0.122 s (4.6x), peak memory 1.10x decoded (1.98x before), CRC 0.999x,
+writing 2.43 M samples/s (7.27 per CPU second). The wall time two idle cores would give,
+estimated from each thread's CPU time (the main thread's 9-10 ms plus half the workers'
+~110 ms): ~70 ms, 1.9-2.0x np.load - not measured idle here; the "floor" below is now slower
+than the reader (0.72x). The figures before the block layout (10 M samples, per-sample layout, load
 average 9–14): imucal 6.8–7.5× np.load's CPU, its floor 6.6×, the CRC 6 %.
 Finding T15, 3.6 M samples (1 h at 1 kHz, per-sample layout, 186 MB; load average 7–11): the
 metadata checksums cost about 0.2 ms per load (CPU 0.150–0.162 s checked vs 0.153–0.163 s
@@ -161,10 +166,11 @@ def run(p, pq):
     return len(a['counter'])
 """,
     "floor": """
-# The least any reader of block chunks does: read each chunk (offsets from the summary's chunk
-# index) into a buffer it reuses, decompress it, view its arrays (schema.decode_block) and copy
-# each once into preallocated arrays, on 2 threads; no CRC, no check of the message header, no
-# handling of other records or damage.
+# A plain reader of block chunks: read each chunk (offsets from the summary's chunk index) into
+# a buffer it reuses, decompress it, view its arrays (schema.decode_block) and copy each once into
+# preallocated arrays, on 2 threads; no CRC, no check of the message header, no handling of other
+# records or damage (imucal's reader, which checks all that, now reads faster: it decodes a group
+# of chunks at once).
 import threading
 import numpy as np
 from concurrent.futures import ThreadPoolExecutor
@@ -395,9 +401,9 @@ def main() -> None:
               f"{cpu['npload']:.3f} s: {cpu[k] / cpu['npload']:.2f}×")
     print("         (np.load runs on one core, imucal on two: on an idle 2-core machine the "
           "wall ratio is about half the CPU ratio)")
-    print(f"         blocks beyond reading, decompressing and one copy (2 threads, no checks: "
-          f"{best['floor']:.3f} s, {best['floor'] / best['npload']:.2f}× np.load, CPU "
-          f"{cpu['floor']:.3f} s): {best['imucal'] / best['floor']:.2f}× that floor")
+    print(f"         blocks against a plain reader (chunk by chunk, one copy, 2 threads, no "
+          f"checks: {best['floor']:.3f} s, {best['floor'] / best['npload']:.2f}× np.load, CPU "
+          f"{cpu['floor']:.3f} s): {best['imucal'] / best['floor']:.2f}× its time")
     r_crc = best["imucal"] / best["imucal-nocrc"]
     print(f"  CRC    checked {best['imucal']:.3f} s vs unchecked {best['imucal-nocrc']:.3f} s: "
           f"{r_crc:.3f}× {verdict(r_crc, 1.10)}")
