@@ -7,6 +7,7 @@ and refused in one line naming the resolution when they are not."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -193,25 +194,49 @@ def test_a_slow_chip_stamped_when_read_is_read_as_evenly_spaced(flight_1k, tmp_p
     assert len(d.load_warnings) == 1 and "is the sample period" in d.load_warnings[0]
 
 
+def test_a_chip_whose_rate_changes_once_is_read_on_two_stretches(flight_1k, tmp_path):
+    """Findings R6-2, ms_rate0.3pct (its ms.py: P = 0.9993 ms, 0.3 % slower from the middle
+    on, a warming oscillator): refused "remove duplicates"; read as evenly spaced samples on
+    two stretches, a line each, within a quarter of a sample of the truth peak to peak, the
+    warning naming the change."""
+    _, fine, _ = flight_1k
+    n, period = 19996, 0.9993e-3
+    k = np.arange(n)
+    half = n // 2
+    true = 0.0003 + k * period
+    true = np.where(k < half, true, true[half] + (k - half) * period * 1.003)
+    p = tmp_path / "ms_rate0.3pct.csv"
+    _with_t(fine, p, _millis(true))
+    d = read_imu_csv(p)
+    err = (d.t + d.t0_s) - true
+    assert np.ptp(err) < 0.25 * period, np.ptp(err) / period
+    w = d.load_warnings
+    assert len(w) == 1 and re.search(r"the clock's rate changes \(at line \d+\), so the "
+                                     r"rows were read as evenly spaced samples on 2 stretches",
+                                     w[0]) and "(1000.7 Hz then 997.706 Hz" in w[0], w
+
+
 @pytest.mark.parametrize("case, needle", [
-    ("rate0.3pct", "the clock's rate changes, 999.3 µs per row over the first third of the rows "
-                   "and 1.002 ms over the last (+0.3 %)"),
+    ("smooth", "the clock's rate changes, 1.001 ms per row over the first third of the rows "
+               "and 1.004 ms over the last (+0.27 %), and no two straight lines hold it"),
     ("to500", "the sample rate changes mid-way (1000 Hz then 500 Hz; at t = "),
     ("dropevery1000", "a dropped sample (or a clock rate that drifts)?"),
 ])
 def test_millis_stamps_that_are_no_one_rate_are_refused_for_what_they_are(flight_1k, tmp_path,
                                                                           case, needle):
-    """Findings R6-2 (its ms.py, P = 0.9993 ms): the chip 0.3 % slower in the second half (a
-    warming oscillator), the logger switched to 500 Hz mid-way, one sample lost every 1000
-    rows — each refused "sort the rows or remove duplicates"; now one line naming the cause."""
+    """Findings R6-2 (its ms.py, P = 0.9993 ms): the logger switched to 500 Hz mid-way, one
+    sample lost every 1000 rows — each refused "sort the rows or remove duplicates" — and a
+    chip whose rate drifts smoothly as it warms (no two lines hold it): one line naming the
+    cause."""
     _, fine, _ = flight_1k
     n = 19996
     period = 0.9993e-3
     k = np.arange(n)
     t = 0.0003 + k * period
     half = n // 2
-    if case == "rate0.3pct":
-        t = np.where(k < half, t, t[half] + (k - half) * period * 1.003)
+    if case == "smooth":  # warming: the period 0.5 % longer, with a time constant of n/3 rows
+        steps = period * (1 + 5e-3 * (1 - np.exp(-k / (n / 3))))
+        t = 0.0003 + np.concatenate([[0.0], np.cumsum(steps[:-1])])
     elif case == "to500":
         t = np.where(k < half, t, t[half] + (k - half) * 2 * period)
     else:
@@ -236,3 +261,38 @@ def test_repeats_of_rows_that_differ_are_no_duplicates(flight_1k, tmp_path):
     assert_one_line_error(proc, "on rows that differ (no duplicates), on 3000 rows",
                           "several samples share a stamp")
     assert "remove duplicates" not in proc.stderr
+
+
+def test_two_stretches_never_hide_a_dropped_sample():
+    """piecewise_line on millis() stamps (floor; read latency 0, 0.2 or 0.3 ms) of clocks
+    within −1 … +0.5 % of 1 kHz whose period changes once by up to ±1 % at a random row:
+    read, the instants are within 0.3 of a sample peak to peak; with one sample dropped
+    anywhere (the change beside it or not) or a rate that drifts smoothly instead, the
+    stamps are never read as two stretches."""
+    rng = np.random.default_rng(5)
+    read = hidden = 0
+    for trial in range(60):
+        n = int(rng.integers(5000, 30000))
+        p0 = Q * (1 + rng.uniform(-0.01, 0.005))
+        k = np.arange(n)
+        kind = ("step", "step+drop", "smooth")[trial % 3]
+        dp = rng.uniform(-0.01, 0.01) * p0
+        if kind == "smooth":
+            per = p0 + dp * (1 - np.exp(-k / (n / 3)))
+        else:
+            per = np.where(k < int(rng.integers(n // 10, 9 * n // 10)), p0, p0 + dp)
+        true = 3e-4 + np.concatenate([[0.0], np.cumsum(per[:-1])])
+        stamp = true + rng.uniform(0, rng.choice([0.0, 2e-4, 3e-4]), n)
+        keep = np.ones(n, bool)
+        if kind == "step+drop":
+            keep[int(rng.integers(n // 20, 19 * n // 20))] = False
+        qt = quantised_timebase(quantise(np.maximum.accumulate(stamp[keep]), "floor") + 0.0)
+        if qt is None or qt.t is None:
+            continue
+        if kind != "step":
+            hidden += bool(qt.pieces)
+            continue
+        read += 1
+        err = qt.t - true[keep]
+        assert np.ptp(err) < 0.3 * p0, (trial, np.ptp(err) / p0, qt.pieces, dp / p0)
+    assert hidden == 0 and read >= 5, (hidden, read)

@@ -352,6 +352,10 @@ class QuantisedTime:
     behind_quanta: int
     """How many quanta the clock fell behind the stamps over the rows (rows − 1 − span / q,
     a gap's steps left out; negative: a slow clock, ahead of them)."""
+    pieces: tuple[tuple[int, float], ...] = ()
+    """When :attr:`t` comes from straight lines on stretches of the rows (the clock's rate
+    changed mid-way, :func:`piecewise_line`): each stretch's first row and its step per row,
+    s; () for one line."""
     periods_s: tuple[float, float] | None = None
     """For :data:`STRAY`: the stamps' step per row fitted on the first and on the last third
     of the rows, s, when they drift apart by more than ``RATE_DRIFT_QUANTA`` quanta over a
@@ -411,8 +415,21 @@ def quantised_timebase(t: np.ndarray) -> QuantisedTime | None:
     slope = float(np.dot(k, tc) / np.dot(k, k))
     band, worst = _band(k, tc, slope, q)
     if band > BAND_QUANTA * q:
-        return QuantisedTime(q, period, repeats, first, None, band, nan, STRAY, worst, behind,
-                             rate_drift(t, q))
+        drift = rate_drift(t, q)
+        pieces = piecewise_line(t, q)
+        if pieces is None:
+            return QuantisedTime(q, period, repeats, first, None, band, nan, STRAY, worst,
+                                 behind, periods_s=drift)
+        fit, starts = pieces
+        return QuantisedTime(q, float((fit[-1] - fit[0]) / (t.size - 1)), repeats, first, fit,
+                             band, float(np.abs(t - fit).max()), "", -1, behind, starts)
+    if _bow(k, tc) > PIECE_BOW_QUANTA * q:  # one line holds them, but they bow: a rate that
+        pieces = piecewise_line(t, q)  # changed a little, placed better on two stretches
+        if pieces is not None:
+            fit, starts = pieces
+            return QuantisedTime(q, float((fit[-1] - fit[0]) / (t.size - 1)), repeats, first,
+                                 fit, band, float(np.abs(t - fit).max()), "", -1, behind,
+                                 starts)
     fit = k * slope
     fit += float(t.mean())
     return QuantisedTime(q, slope, repeats, first, fit, band, float(np.abs(t - fit).max()),
@@ -438,6 +455,86 @@ def rate_drift(t: np.ndarray, q: float) -> tuple[float, float] | None:
     a = float(np.dot(k, t[:m] - t[:m].mean()) / kk)
     b = float(np.dot(k, t[-m:] - t[-m:].mean()) / kk)
     return (a, b) if abs(b - a) * m > RATE_DRIFT_QUANTA * q else None
+
+
+PIECE_MIN_ROWS = 1000
+"""The shortest stretch :func:`piecewise_line` fits a line to, rows."""
+MAX_PIECES = 2
+"""The most stretches :func:`piecewise_line` splits the rows into."""
+PIECE_JOIN_QUANTA = 0.25
+"""Neighbouring stretches' lines must meet within this (quanta) where they join: a dropped
+sample between them is a step of a whole period."""
+PIECE_BOW_QUANTA = 0.125
+"""A stretch's stamps may bow from its line by at most this (quanta; a least-squares parabola's
+sag over the stretch): a rate that drifts smoothly is no two straight lines, which would
+leave its instants up to 0.6 of a sample off (a simulated warming clock)."""
+
+
+def piecewise_line(t: np.ndarray, q: float
+                   ) -> tuple[np.ndarray, tuple[tuple[int, float], ...]] | None:
+    """Instants of evenly spaced rows whose clock changed its rate mid-way (a warming
+    oscillator that changed its rate once; findings R6-2): the rows split where two lines
+    fit best (least squares), while a stretch's stamps do not lie within :data:`BAND_QUANTA`
+    of its own line, its stamps not bowing from it more than :data:`PIECE_BOW_QUANTA`, each
+    stretch at least :data:`PIECE_MIN_ROWS` rows holding the clock :data:`NET_REPEATS_MIN`
+    quanta or more off its stamps (as one line needs), at most :data:`MAX_PIECES`, and the
+    lines meeting within :data:`PIECE_JOIN_QUANTA` at each join (a dropped sample there
+    would leave a period). The instants (each stretch's line) and each stretch's first row
+    and step per row; None when no such split holds them."""
+    todo = [(0, t.size)]
+    done: list[tuple[int, int, np.ndarray, float]] = []
+    while todo:
+        a, z = todo.pop()
+        seg = t[a:z]
+        k = np.arange(seg.size, dtype=np.float64)
+        k -= k.mean()
+        tc = seg - seg.mean()
+        slope = float(np.dot(k, tc) / np.dot(k, k))
+        if _band(k, tc, slope, q)[0] <= BAND_QUANTA * q and _bow(k, tc) <= PIECE_BOW_QUANTA * q:
+            if abs(round((seg.size - 1) - float(seg[-1] - seg[0]) / q)) < NET_REPEATS_MIN:
+                return None
+            done.append((a, z, k * slope + float(seg.mean()), slope))
+            continue
+        if seg.size < 2 * PIECE_MIN_ROWS or len(done) + len(todo) + 2 > MAX_PIECES:
+            return None
+        j = a + _best_split(seg, PIECE_MIN_ROWS)
+        todo += [(j, z), (a, j)]
+    done.sort(key=lambda p: p[0])
+    for (_, _, left, s_left), (_, _, right, _) in zip(done[:-1], done[1:], strict=True):
+        if abs(right[0] - (left[-1] + s_left)) > PIECE_JOIN_QUANTA * q:
+            return None
+    fit = np.concatenate([p[2] for p in done])
+    if not (np.diff(fit) > 0).all():
+        return None
+    return fit, tuple((p[0], p[3]) for p in done)
+
+
+def _bow(k: np.ndarray, tc: np.ndarray) -> float:
+    """How far stamps (centred) bow from a straight line against the row number (centred):
+    the sag of their least-squares parabola over the rows, s."""
+    return abs(float(np.polyfit(k, tc, 2)[0])) * float(k[-1]) ** 2
+
+
+def _best_split(seg: np.ndarray, least: int) -> int:
+    """The row j (``least`` ≤ j ≤ len − ``least``) where a line on rows [0, j) and one on
+    [j, len) leave the least squared residual (prefix sums: every split at once)."""
+    n = seg.size
+    k = np.arange(n, dtype=np.float64)
+    y = seg - seg[0]
+
+    def sse(c: np.ndarray, sk: np.ndarray, sy: np.ndarray, skk: np.ndarray, sky: np.ndarray,
+            syy: np.ndarray) -> np.ndarray:
+        var_k = skk - sk * sk / c
+        cov = sky - sk * sy / c
+        return syy - sy * sy / c - np.divide(cov * cov, var_k, out=np.zeros_like(c),
+                                             where=var_k > 0)
+
+    sums = [np.concatenate([[0.0], np.cumsum(v)]) for v in (np.ones(n), k, y, k * k, k * y,
+                                                            y * y)]
+    j = np.arange(least, n - least + 1)
+    left = sse(*(s[j] for s in sums))
+    right = sse(*(s[n] - s[j] for s in sums))
+    return int(j[np.argmin(left + right)])
 
 
 def _band(k: np.ndarray, tc: np.ndarray, slope: float, q: float) -> tuple[float, int]:

@@ -455,6 +455,16 @@ def _sample_instants(t: np.ndarray, path: Path, df: pd.DataFrame
         raise ImucalError(
             f"{path}: {where}: its resolution ({res}) is the sample period; log micros() or "
             f"more decimals (the rows cannot be read as evenly spaced samples: {why})")
+    if qt.pieces:  # the clock's rate changed: a line on each stretch
+        rates = " then ".join(f"{1.0 / p:.6g} Hz" for _, p in qt.pieces)
+        joins = ", ".join(str(a + 2) for a, _ in qt.pieces[1:])
+        return qt.t, (
+            f"{path.name}: t repeats at {qt.repeats} line(s) (first line {line}: "
+            f"{t[qt.first_repeat]:.6g} twice): its resolution ({res}) is the sample period and "
+            f"the clock's rate changes (at line {joins}), so the rows were read as evenly "
+            f"spaced samples on {len(qt.pieces)} stretches, their instants a straight-line fit "
+            f"of t against the row number on each ({rates}, each within "
+            f"{_duration(qt.residual_max_s)} of its stamp); log micros() or more decimals")
     return qt.t, (
         f"{path.name}: t repeats at {qt.repeats} line(s) (first line {line}: "
         f"{t[qt.first_repeat]:.6g} twice): its resolution ({res}) is the sample period, so "
@@ -470,8 +480,8 @@ def _stray_cause(periods: tuple[float, float] | None) -> str:
         return "a dropped sample (or a clock rate that drifts)?"
     a, b = periods
     return (f"the clock's rate changes, {_duration(a)} per row over the first third of the "
-            f"rows and {_duration(b)} over the last ({(b / a - 1) * 100:+.2g} %); split the "
-            "file where it changes")
+            f"rows and {_duration(b)} over the last ({(b / a - 1) * 100:+.2g} %), and no two "
+            "straight lines hold it")
 
 
 def _coarse_stamps(t: np.ndarray, path: Path) -> None:
