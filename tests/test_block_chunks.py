@@ -8,8 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from test_store import assert_same_session, random_samples
 
+from imucal.errors import ImucalError
 from imucal.session import reader as rd
 from imucal.session import records as mr
 from imucal.session.model import Pose, SensorConfig
@@ -53,10 +56,12 @@ def _read(path: Path, monkeypatch, fast: bool, planned: bool = True):
         used.append(self.fast)
 
     monkeypatch.setattr(rd._Reader, "read_once", spy)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        s = read_session(path)
-    monkeypatch.undo()
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            s = read_session(path)
+    finally:
+        monkeypatch.undo()
     return s, [str(w.message) for w in caught], used[-1]
 
 
@@ -223,3 +228,38 @@ def test_a_malformed_block_message_loses_only_itself(tmp_path, monkeypatch, what
         if what == "short":
             assert "accel_x has 2,047 elements, device_time_offset_us 2,048" in warn[0]
         assert "lost 2,048 samples" in warn[0] and "ValueError" not in warn[0]
+
+
+@pytest.fixture(scope="module")
+def sound_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("flips") / "b.mcap"
+    _write(path, 9_000)
+    return path.read_bytes()
+
+
+@settings(max_examples=150, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.floats(0, 1, exclude_max=True), st.integers(0, 7), st.booleans())
+def test_a_flip_or_cut_anywhere_reads_as_without_the_summary_path(tmp_path, monkeypatch,
+                                                                  sound_file, where, bit, cut):
+    """A bit flipped, or the file cut, anywhere: the same session and warnings (or the same
+    error) with the summary path as without it."""
+    data = bytearray(sound_file)
+    at = int(where * len(data))
+    if cut:
+        data = data[:at]
+    else:
+        data[at] ^= 1 << bit
+    path = tmp_path / "d.mcap"
+    path.write_bytes(bytes(data))
+    got = []
+    for fast in (True, False):
+        try:
+            got.append(_read(path, monkeypatch, fast)[:2])
+        except ImucalError as exc:
+            got.append((None, [str(exc)]))
+    (a, a_warn), (b, b_warn) = got
+    assert a_warn == b_warn
+    assert (a is None) == (b is None)
+    if a is not None:
+        _same(a, b)
