@@ -126,6 +126,67 @@ def fit_arrival_floor(x: np.ndarray, y: np.ndarray, period_s: float) -> Timebase
     return Timebase(t, period_s, float(np.sqrt(np.mean(delay * delay))), True)
 
 
+RUN_JOIN_S = 1.0
+"""How much of each run, s, on either side of a device restart :func:`fit_runs` compares with
+the host's clock (the median offset over it: the host's read-out latency averages out, and the
+two clocks' rates cannot part by a sample over it)."""
+RUN_JOIN_MIN_ROWS = 8
+"""… and at least this many samples (or the whole run, when shorter)."""
+
+
+def fit_runs(counter: np.ndarray, device_time_us: np.ndarray, host_time_ns: np.ndarray,
+             starts: list[int] | np.ndarray, host_stamped: bool = False) -> Timebase:
+    """Sample instants (s, from the first sample) of a recording in which the device restarted
+    at the rows ``starts`` (its counter and clock begun again; docs/session-format.md, "A
+    device that restarts"): each run between them gets :func:`fit_timebase` of its own counter
+    and device time, and each later run is placed after the one before by the host's clock
+    (``host_time_ns``, the log time): the median of host time minus run time over the last
+    :data:`RUN_JOIN_S` of the run before and over the first of the run after gives the gap
+    between them, at least one sample period. ``period_s`` is the runs' mean period weighted
+    by their steps; ``fitted`` when every run of two samples or more was fitted. Without
+    ``starts``, :func:`fit_timebase` itself (``host_stamped`` as there)."""
+    n = len(counter)
+    edges = [0, *[int(i) for i in starts if 0 < int(i) < n], n]
+    if len(edges) == 2:
+        return fit_timebase(counter, device_time_us, host_stamped)
+    host = (np.asarray(host_time_ns, dtype=np.int64) - int(host_time_ns[0])) * 1e-9
+    t = np.empty(n, np.float64)
+    steps = 0
+    weighted = squares = 0.0
+    fitted = True
+    prev: tuple[np.ndarray, float, float] | None = None  # (its host - t tail, its last t, period)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        tb = fit_timebase(counter[a:b], device_time_us[a:b], host_stamped)
+        local = tb.t
+        period = tb.period_s if np.isfinite(tb.period_s) and tb.period_s > 0 else np.nan
+        if b - a > 1:
+            fitted &= tb.fitted
+            steps += b - a - 1
+            weighted += (b - a - 1) * (period if np.isfinite(period) else 0.0)
+            squares += (b - a) * tb.residual_rms_s ** 2
+        k = _join_rows(period, b - a)
+        if prev is None:
+            shift = 0.0
+        else:
+            tail, last, prev_period = prev
+            gap_host = float(np.median(host[a:a + k] - local[:k])) - float(np.median(tail))
+            one = np.nanmax([prev_period, period, 0.0]) or 1e-6
+            shift = max(gap_host, last + one)
+        t[a:b] = local + shift
+        tail = host[max(a, b - k):b] - t[max(a, b - k):b]
+        prev = (tail, float(t[b - 1]), period)
+    period_s = weighted / steps if steps and weighted > 0 else float("nan")
+    rms = float(np.sqrt(squares / n)) if n else 0.0
+    return Timebase(t, period_s, rms, fitted)
+
+
+def _join_rows(period_s: float, rows: int) -> int:
+    """The rows of a run :func:`fit_runs` compares with the host's clock at each of its ends."""
+    if not np.isfinite(period_s) or period_s <= 0:
+        return rows
+    return min(rows, max(RUN_JOIN_MIN_ROWS, int(round(RUN_JOIN_S / period_s))))
+
+
 GAP_EXTRAPOLATION_S = 0.05
 """Across a gap in the samples the rotation is not measured: a filter integrates a sample's
 rate over at most this much of the interval before it (or two nominal periods, when longer;

@@ -8,8 +8,15 @@ from typing import Any
 import numpy as np
 
 from imucal import mpu6050
-from imucal.algo.timebase import Timebase, fit_timebase
-from imucal.session.model import HOST_STAMPED, SensorConfig, Session, unwrap_counter
+from imucal.algo.timebase import Timebase, fit_runs, fit_timebase
+from imucal.session.model import (
+    HOST_STAMPED,
+    SensorConfig,
+    Session,
+    continued_counter,
+    run_shifts,
+    unwrap_counter,
+)
 from imucal.session.schema import ROS_IMU_TOPIC
 
 
@@ -82,6 +89,10 @@ class ImuData:
     gyro_read_range_dps: int | None = None
     """The full-scale range (±deg/s, ``--gyro-range``) a CSV's gyro in counts was read with;
     None for any other input (what a wrong one looks like: analysis/gyro_range_check.py)."""
+    restarts: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    """The samples (indices) at which the device restarted mid-recording (a session's
+    ``restarts``): each begins a segment, after a gap in ``t`` timed by the host's clock, and
+    counts no dropped sample (docs/session-format.md, "A device that restarts")."""
 
     @property
     def shown(self) -> str:
@@ -116,9 +127,18 @@ class ImuData:
         return inside + self.lost_before + self.lost_after
 
     def segments(self) -> list[slice]:
-        """Contiguous runs of samples (no dropped samples inside), in order."""
-        cuts = [0, *self.gaps[:, 0].tolist(), self.n] if len(self.gaps) else [0, self.n]
+        """Contiguous runs of samples (no dropped samples inside, no restart of the device), in
+        order."""
+        cuts = [0, *self.cuts().tolist(), self.n]
         return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+
+    def cuts(self) -> np.ndarray:
+        """The samples (ascending indices) that begin a segment after the first: those after a
+        gap, and those at which the device restarted."""
+        gaps = self.gaps[:, 0] if len(self.gaps) else np.zeros(0, np.int64)
+        if not len(self.restarts):
+            return gaps.astype(np.int64)
+        return np.union1d(gaps, self.restarts).astype(np.int64)
 
 
 def gaps_from_counter(counter: np.ndarray) -> np.ndarray:
@@ -137,8 +157,7 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
     accelerometer's part of a calibration, issue 19 item 1)."""
     cfg = session.config
     counter = session.unwrapped_counter()
-    tb = fit_timebase(counter, session.device_time_us,
-                      host_stamped=cfg.source == HOST_STAMPED) if timebase is None else timebase
+    tb = session_timebase(session, counter) if timebase is None else timebase
     rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
     notes = []
     if not tb.fitted and session.samples > 1:
@@ -154,6 +173,10 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         tc = None
         truth_q = truth.q.astype(np.float64, copy=False)
         truth_omega = truth.omega.astype(np.float64, copy=False)
+    elif truth is not None and session.samples and session.restarts:
+        # the truth's runs on the samples' continued counter (Session.unwrapped_counter)
+        tc = continued_counter(truth.counter, truth.restarts,
+                               run_shifts(session.counter, session.restarts))
     else:
         tc = _unwrap_like(truth.counter, counter) \
             if truth is not None and session.samples else None
@@ -179,8 +202,7 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         del pos, ok
     poses = []
     for p in session.poses:
-        a = int(np.searchsorted(counter, p.start_counter, side="left"))
-        b = int(np.searchsorted(counter, p.stop_counter, side="right"))
+        a, b = _pose_rows(session, counter, p.start_counter, p.stop_counter)
         if b > a:
             poses.append(PoseSpan(p.pose, a, b, p.label, p.expected_up))
     gaps = gaps_from_counter(counter)
@@ -222,7 +244,37 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         import_metadata=session.metadata.get("imucal.import") or None,
         ros_topic=ROS_IMU_TOPIC if any(c.get("topic") == ROS_IMU_TOPIC and c.get("messages")
                                        for c in session.channels) else None,
+        restarts=np.asarray(session.restarts, np.int64),
     )
+
+
+def session_timebase(session: Session, counter: np.ndarray | None = None) -> Timebase:
+    """The sample instants of a session: :func:`fit_timebase` of its counter (``counter``: its
+    :meth:`~Session.unwrapped_counter`, when at hand) and device times, each run between the
+    device's restarts fitted alone and joined on the host's clock (:func:`fit_runs`)."""
+    if counter is None:
+        counter = session.unwrapped_counter()
+    host = session.config.source == HOST_STAMPED
+    if not session.restarts:
+        return fit_timebase(counter, session.device_time_us, host_stamped=host)
+    return fit_runs(counter, session.device_time_us, session.log_time_ns, session.restarts,
+                    host_stamped=host)
+
+
+def _pose_rows(session: Session, counter: np.ndarray, start: int, stop: int
+               ) -> tuple[int, int]:
+    """The rows [a, b) of a pose annotation's device counters ``start``…``stop``. With the
+    device's restarts the counters repeat from run to run: the first run holding the pose's
+    first counter is taken (an annotation records counters, not the run)."""
+    if not session.restarts:
+        return (int(np.searchsorted(counter, start, side="left")),
+                int(np.searchsorted(counter, stop, side="right")))
+    for run in session.runs():
+        u = unwrap_counter(session.counter[run])
+        if u.size and u[0] <= start <= u[-1]:
+            return (run.start + int(np.searchsorted(u, start, side="left")),
+                    run.start + int(np.searchsorted(u, stop, side="right")))
+    return 0, 0
 
 
 def sample_values(raw: np.ndarray, cfg: SensorConfig

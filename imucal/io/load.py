@@ -13,7 +13,7 @@ from imucal._memory import release
 from imucal.algo.timebase import Timebase, fit_timebase
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
-from imucal.io.imu_data import ImuData, from_session
+from imucal.io.imu_data import ImuData, from_session, session_timebase
 from imucal.io.output import check_input_file
 from imucal.logs.common import DEFAULT_SELECTION, SourceSelection
 from imucal.session import records as mcap_records
@@ -222,6 +222,8 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     raw, config = session.raw, session.config
     temperature = session.metadata.get("imucal.import", {}).get("temperature") != "none"
     counter, device_time_us = session.unwrapped_counter(), session.device_time_us
+    # a device that restarted: its runs joined on the host's clock, which is let go below
+    tb = session_timebase(session, counter) if session.restarts else None
     kept = None
     if keep_session:  # without the host's log times (8 B per sample): from_session reads none
         from dataclasses import replace
@@ -232,7 +234,8 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
                        device_time_us=np.empty(0, session.device_time_us.dtype))  # (fitted)
     del session  # its other arrays (the raw counter, the host's times) before the fit
     release()
-    tb = fit_timebase(counter, device_time_us, host_stamped=config.source == HOST_STAMPED)
+    if tb is None:
+        tb = fit_timebase(counter, device_time_us, host_stamped=config.source == HOST_STAMPED)
     rate = 1.0 / tb.period_s if tb.period_s and math.isfinite(tb.period_s) else config.rate_hz
     return SessionCounts(tb.t, raw, config, temperature, found, float(rate), kept, tb)
 

@@ -81,6 +81,8 @@ class Truth:
     counter: np.ndarray
     q: np.ndarray
     omega: np.ndarray
+    restarts: list[int] = field(default_factory=list)
+    """Rows where the device's counter starts again (as :attr:`Session.restarts`)."""
 
 
 @dataclass
@@ -140,14 +142,26 @@ class Session:
     notes: list[str] = field(default_factory=list)
     """What the reader found wrong besides lost data (a damaged metadata value it did not use,
     a damaged pose annotation it skipped): the reader warns them, ``imucal info`` prints them."""
+    restarts: list[int] = field(default_factory=list)
+    """The samples (indices, ascending) at which the device restarted mid-recording: its
+    counter and its clock began again while the host's log time went on (a brown-out, a reset
+    button). Each starts a run of its own; the runs are joined on the host's clock
+    (docs/session-format.md, "A device that restarts")."""
 
     @property
     def samples(self) -> int:
         return int(self.raw.shape[0])
 
     def unwrapped_counter(self) -> np.ndarray:
-        """The device counter as int64, unwrapped across 2³² rollovers, starting where it starts."""
-        return unwrap_counter(self.counter)
+        """The device counter as int64, unwrapped across 2³² rollovers, starting where it starts,
+        and continued across the device's restarts (:attr:`restarts`): each later run's counter
+        goes on from one past the run before's last, so a restart is no step back and counts no
+        sample as dropped (:func:`continued_counter`)."""
+        return continued_counter(self.counter, self.restarts)
+
+    def runs(self) -> list[slice]:
+        """The samples of each run between the device's restarts (one slice without any)."""
+        return run_slices(self.samples, self.restarts)
 
     @property
     def dropped(self) -> int:
@@ -199,3 +213,37 @@ def counter_steps_forward(counter: np.ndarray) -> bool:
         if not bool((x < limit).all()):
             return False
     return True
+
+
+def run_slices(n: int, restarts: list[int] | np.ndarray) -> list[slice]:
+    """The ``n`` rows split at ``restarts`` (ascending row indices where a run begins)."""
+    edges = [0, *[int(i) for i in restarts if 0 < int(i) < n], n]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+def continued_counter(counter: np.ndarray, restarts: list[int] | np.ndarray,
+                      shifts: list[int] | None = None) -> np.ndarray:
+    """:func:`unwrap_counter` of each run between ``restarts`` (row indices where the device's
+    counter began again), each later run shifted to go on from one past the run before's last
+    value: a restart is neither a step back nor dropped samples. ``shifts``: the runs' shifts
+    to use instead (:func:`run_shifts` of the samples, for the ground truth's rows)."""
+    if not len(restarts):
+        return unwrap_counter(counter)
+    out = np.empty(len(counter), np.int64)
+    runs = run_slices(len(counter), restarts)
+    if shifts is None:
+        shifts = run_shifts(counter, restarts)
+    for run, shift in zip(runs, shifts, strict=False):
+        out[run] = unwrap_counter(counter[run]) + shift
+    return out
+
+
+def run_shifts(counter: np.ndarray, restarts: list[int] | np.ndarray) -> list[int]:
+    """What :func:`continued_counter` adds to each run's unwrapped counter."""
+    shifts, last = [], None
+    for run in run_slices(len(counter), restarts):
+        u = unwrap_counter(counter[run])
+        shift = 0 if last is None else last + 1 - int(u[0])
+        shifts.append(shift)
+        last = int(u[-1]) + shift
+    return shifts

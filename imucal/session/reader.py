@@ -36,7 +36,15 @@ from imucal.session import block_chunks as bc
 from imucal.session import integrity
 from imucal.session import records as mr
 from imucal.session import schema as ss
-from imucal.session.model import Pose, SensorConfig, Session, Truth, counter_steps_forward, unwrap_counter
+from imucal.session.model import (
+    Pose,
+    SensorConfig,
+    Session,
+    Truth,
+    counter_steps_forward,
+    run_slices,
+    unwrap_counter,
+)
 
 FieldSpec = dict[str, tuple[str, tuple[int, ...]]]
 """A fixed-size channel's fields: name → (numpy dtype string, per-record shape)."""
@@ -1909,7 +1917,7 @@ def _truth_params(r: _Reader) -> dict | None:
 def _assemble(r: _Reader, path: Path, size: int) -> Session:
     sample_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.SAMPLE_RECORD]
     sample_ids += [cid for cid, b in r.blocks.items() if not b.truth]
-    if len(sample_ids) > 1:  # both layouts in one file (not imucal's): the one with samples
+    if len(sample_ids) > 1:  # both layouts in one file (not imucal's): those with samples first
         sample_ids.sort(key=lambda cid: r.sink_of(cid).n == 0)
     if not sample_ids and r.truncated:
         raise ImucalError(
@@ -1929,26 +1937,24 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
             f"{path}: no {ss.SAMPLE_TOPIC} channel (topics: {', '.join(topics) or 'none'}): "
             "not an imucal session; export other data to a contract CSV (t, ax..gz) instead"
         )
-    s = r.sink_of(sample_ids[0]).result()
+    s, restarts, order_note = _channel_rows(r, sample_ids, "samples", "device_time_us")
     truth = None
     truth_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.TRUTH_RECORD]
     truth_ids += [cid for cid, b in r.blocks.items() if b.truth]
     if len(truth_ids) > 1:
         truth_ids.sort(key=lambda cid: r.sink_of(cid).n == 0)
     if truth_ids:
-        t = r.sink_of(truth_ids[0]).result()
+        t, truth_restarts, truth_note = _channel_rows(r, truth_ids, "ground-truth rows", None)
         if len(t["counter"]):
-            truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"])
-    s, order_note = _in_counter_order(s, "samples")
-    if truth is not None:
-        t, truth_note = _in_counter_order({"counter": truth.counter, "q": truth.q,
-                                           "omega": truth.omega}, "ground-truth rows")
-        truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"])
+            truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"],
+                          restarts=truth_restarts)
         order_note = "; ".join(n for n in (order_note, truth_note) if n)
+    if restarts:
+        r.notes.append(restart_note(s["counter"], s["device_time_us"], s["log_time"], restarts))
     truth_params = _truth_params(r)
     config = _config(r, path)
     metadata = dict(r.metadata)
-    lost_before, lost_after = _lost_at_edges(r, sample_ids[0], metadata)
+    lost_before, lost_after = _lost_at_edges(r, sample_ids[0], metadata, s["counter"])
     lost_messages = _lost_messages(r, metadata, s["counter"],
                                    truth.counter if truth is not None else
                                    np.empty(0, np.uint32) if truth_ids else None)
@@ -1989,30 +1995,144 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         lost_after=lost_after,
         lost_messages=lost_messages,
         notes=r.notes,
+        restarts=restarts,
     )
 
 
-def _in_counter_order(cols: dict[str, np.ndarray], what: str
-                      ) -> tuple[dict[str, np.ndarray], str]:
-    """The rows of ``cols`` (a channel's fields, ``counter`` among them) in device-counter
-    order, and what was wrong ("" when the counter only steps forward, the rows then returned
-    as they are). A counter that steps back or repeats is damage (chunks swapped or written
-    twice by a copy tool, a ``cat``-joined file; finding R6-1): the rows are put back in order
-    by a stable sort on the unwrapped counter (:func:`unwrap_counter`: a step back is not a
-    2³² rollover), a row that repeats another exactly (same counter, same values) is dropped,
-    and rows that share a counter but differ are all dropped — which one is the sample cannot
-    be told, and the rest of the recording is sound, so the counter's gap counts them as
-    dropped rather than the whole file being refused (docs/session-format.md)."""
-    if counter_steps_forward(cols["counter"]):
-        return cols, ""
-    u = unwrap_counter(cols["counter"])
+def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None
+                  ) -> tuple[dict[str, np.ndarray], list[int], str]:
+    """The rows of the sample (or ground-truth) channels ``ids`` (the first with rows first) in
+    order (:func:`_in_counter_order`), the rows where the device restarted, and the damage found.
+    A file holding both layouts' channels with rows (an ``mcap merge`` of an old and a new
+    recording; finding R6-5) has both read, each put in order alone, then merged — by the host's
+    log time into the device's runs, by the counter within each — a sample held in both kept
+    once; that the file holds both is said in a note."""
+    with_rows = [cid for cid in ids if r.sink_of(cid).n] or ids[:1]
+    parts, notes = [], []
+    for cid in with_rows:
+        cols, restarts, note = _in_counter_order(r.sink_of(cid).result(), what, clock)
+        parts.append(cols)
+        if note:
+            notes.append(note if len(with_rows) == 1 else f"{_topic_of(r, cid)}: {note}")
+    if len(parts) == 1:
+        return cols, restarts, "; ".join(notes)
+    joined = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    counts = ", ".join(f"{_topic_of(r, cid)} {len(p['counter']):,}" for cid, p in
+                       zip(with_rows, parts, strict=True))
+    cols, restarts, both = _in_counter_order(joined, what, clock, merged=True)
+    r.notes.append(f"the file holds both layouts' {what} ({counts}; an `mcap merge` of two "
+                   f"recordings?): both read and merged by counter, {len(cols['counter']):,} "
+                   f"{what} in all" + (f"; {both}" if both else ""))
+    return cols, restarts, "; ".join(notes)
+
+
+def _topic_of(r: _Reader, cid: int) -> str:
+    """The topic channel ``cid`` is on."""
+    c = r.channels.get(cid)
+    return c.topic if c is not None else str(cid)
+
+
+def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None = None,
+                      merged: bool = False) -> tuple[dict[str, np.ndarray], list[int], str]:
+    """The rows of ``cols`` (a channel's fields, ``counter`` and ``log_time`` among them) in
+    device-counter order within each run of the device (between its restarts), the rows where
+    each later run begins, and what was wrong ("" when nothing was: the counter only steps
+    forward, or steps back only where the device restarted; the rows then returned as they are).
+
+    A restart (a brown-out, a reset: :func:`_restart_rows`) is the counter AND the device clock
+    (``clock``, the column of device times; the ground truth has none) stepping back while the
+    host's log time goes on past every row before: the rows after it are the next run,
+    kept whole. A counter that steps back or repeats otherwise is damage (chunks swapped or
+    written twice by a copy tool, a ``cat``-joined file; finding R6-1): the rows are put back
+    in order — by the host's log time into runs when that shows restarts, then each run by a
+    stable sort on the unwrapped counter (:func:`unwrap_counter`: a step back is not a 2³²
+    rollover) — a row that repeats another exactly (same counter, same values) is dropped, and
+    rows that share a counter but differ are all dropped — which one is the sample cannot be
+    told, and the rest of the recording is sound, so the counter's gap counts them as dropped
+    rather than the whole file being refused (docs/session-format.md).
+
+    ``merged``: the rows are two channels' (both layouts in one file, finding R6-5), each
+    already in order: rows out of order are no damage, an exact repeat is a sample held in both
+    (kept once), and a counter holding different values in the two is refused."""
+    counter = cols["counter"]
+    if counter_steps_forward(counter):
+        return cols, [], ""
+    u = unwrap_counter(counter)
+    log = cols["log_time"].astype(np.int64)
+    dev = cols.get(clock) if clock else None
+    starts = _restart_rows(u, dev, log)
+    if starts.size:
+        forward = np.diff(u) > 0
+        forward[starts - 1] = True
+        if forward.all():  # only restarts: every run in order as it is
+            return cols, starts.tolist(), ""
+    n = len(u)
+    order = np.argsort(log, kind="stable")
+    starts = _restart_rows(unwrap_counter(counter[order]), None if dev is None else dev[order],
+                           log[order])
+    if not starts.size:  # no restart: the whole recording is one run, in file order
+        order = np.arange(n)
+    del log
+    kept, restarts = [], []
+    equal = clash = 0
+    for run in run_slices(n, starts):
+        rows = order[run]
+        idx, n_equal, n_clash = _one_run(cols, rows)
+        equal += n_equal
+        clash += n_clash
+        if len(idx):
+            if kept:
+                restarts.append(sum(len(k) for k in kept))
+            kept.append(idx)
+    idx = np.concatenate(kept) if kept else np.zeros(0, np.int64)
+    cols = {k: v[idx] for k, v in cols.items()}
+    moved = int(np.count_nonzero(idx != np.sort(idx)))  # rows read in another order
+    if merged:
+        if clash:
+            raise ImucalError(
+                f"{clash:,} {what} of the two layouts share a counter with different values: "
+                "the file joins two recordings that disagree; read each part alone (`mcap "
+                "filter`) and analyse them apart")
+        return cols, restarts, (f"{equal:,} {what} are in both layouts (each read once)"
+                                if equal else "")
+    parts = []
+    if moved:
+        parts.append(f"{moved:,} {what} out of counter order (put back in order)")
+    if equal:
+        parts.append(f"{equal:,} {what} repeated exactly (dropped)")
+    if clash:
+        parts.append(f"{clash:,} {what} sharing a counter with different values "
+                     "(all dropped: which is the sample cannot be told)")
+    if not parts:
+        return cols, restarts, ""
+    return cols, restarts, ("its device counter steps back or repeats (chunks swapped or "
+                            "written twice): " + ", ".join(parts))
+
+
+def _restart_rows(u: np.ndarray, dev: np.ndarray | None, log: np.ndarray) -> np.ndarray:
+    """The rows (in the order given) where the device restarted: the unwrapped counter ``u``
+    does not step forward, the device clock ``dev`` (when there is one) steps back, and the
+    host's log time ``log`` (int64 ns) is later than every row's before. Chunks swapped or
+    written twice step the log time back, or repeat it, with the counter."""
+    if u.size < 2:
+        return np.zeros(0, np.int64)
+    back = np.diff(u) <= 0
+    if dev is not None:
+        back &= dev[1:] < dev[:-1]
+    back &= log[1:] > np.maximum.accumulate(log)[:-1]
+    return np.flatnonzero(back) + 1
+
+
+def _one_run(cols: dict[str, np.ndarray], rows: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """The rows ``rows`` (indices into ``cols``, one run of the device) in counter order, less
+    exact repeats (the first of each kept) and rows sharing a counter with other values (all
+    dropped); with the number of each."""
+    u = unwrap_counter(cols["counter"][rows])
     order = np.argsort(u, kind="stable")
-    cols = {k: v[order] for k, v in cols.items()}
-    u = u[order]
-    same = np.r_[False, u[1:] == u[:-1]]
-    equal = same.copy()
+    rows, u = rows[order], u[order]
+    equal = np.r_[False, u[1:] == u[:-1]]
     for v in cols.values():
-        flat = v.reshape(len(v), -1)
+        flat = v[rows].reshape(len(rows), -1)
         equal[1:] &= np.all(flat[1:] == flat[:-1], axis=1)
     keep = ~equal  # the first of each run of exact copies
     u_kept = u[keep]
@@ -2020,20 +2140,34 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str
     rep = u_kept[1:] == u_kept[:-1]
     clash[1:] |= rep
     clash[:-1] |= rep
-    idx = np.flatnonzero(keep)[~clash]
-    cols = {k: v[idx] for k, v in cols.items()}
-    came = order[idx]  # where each kept row was: those read in another order were moved
-    moved = int(np.count_nonzero(came != np.sort(came)))
-    parts = []
-    if moved:
-        parts.append(f"{moved:,} {what} out of counter order (put back in order)")
-    if int(equal.sum()):
-        parts.append(f"{int(equal.sum()):,} {what} repeated exactly (dropped)")
-    if int(clash.sum()):
-        parts.append(f"{int(clash.sum()):,} {what} sharing a counter with different values "
-                     "(all dropped: which is the sample cannot be told)")
-    return cols, ("its device counter steps back or repeats (chunks swapped or written "
-                  "twice): " + ", ".join(parts))
+    return rows[keep][~clash], int(equal.sum()), int(clash.sum())
+
+
+RESTARTS_NAMED = 3
+"""The restarts a warning names one by one (``info`` lists them all)."""
+
+
+def restart_note(counter: np.ndarray, device_time_us: np.ndarray, log_time_ns: np.ndarray,
+                 restarts: list[int]) -> str:
+    """The one line that says where the device restarted and what was done (every load's
+    warning, ``info``'s note): "" without restarts."""
+    if not restarts:
+        return ""
+    t0 = int(log_time_ns[0])
+    where = []
+    for i in restarts[:RESTARTS_NAMED]:
+        where.append(f"sample {i:,} ({(int(log_time_ns[i]) - t0) * 1e-9:.1f} s in by the "
+                     f"host's clock, {(int(log_time_ns[i]) - int(log_time_ns[i - 1])) * 1e-9:.3g}"
+                     f" s after the sample before; counter {int(counter[i - 1]):,} → {int(counter[i]):,}, "
+                     f"device clock {int(device_time_us[i - 1]) * 1e-6:.3f} → "
+                     f"{int(device_time_us[i]) * 1e-6:.3f} s)")
+    more = len(restarts) - RESTARTS_NAMED
+    times = "once" if len(restarts) == 1 else f"{len(restarts)} times"
+    return (f"the device restarted {times} mid-recording, at " + "; ".join(where)
+            + (f" and {more} more (imucal info lists them)" if more > 0 else "")
+            + ": every sample kept, each restart a segment boundary — the run after it timed "
+            "on from the host's clock, the time between the runs a gap, not dropped samples "
+            "(docs/session-format.md, \"A device that restarts\")")
 
 
 def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]], counter: np.ndarray,
@@ -2104,7 +2238,8 @@ def _lost_messages(r: _Reader, metadata: dict[str, dict[str, str]], counter: np.
                                                       else len(order), kv[0])))
 
 
-def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]]) -> tuple[int, int]:
+def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]],
+                   counter: np.ndarray) -> tuple[int, int]:
     """Samples missing before the first sample read and after the last: the device counter
     cannot show them (it only jumps between samples), so they come from the damage itself —
     the sequence number of the first sound record (imucal's writer numbers a channel's
