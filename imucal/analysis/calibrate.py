@@ -195,7 +195,7 @@ def _intervals_from_annotations(data: ImuData) -> list[StillInterval]:
 
 def _split_at_gaps(data: ImuData, ivs: list[si.Interval]) -> list[tuple[int, int]]:
     out: list[tuple[int, int]] = []
-    cuts = data.gaps[:, 0] if len(data.gaps) else np.zeros(0, int)
+    cuts = data.cuts()  # the gaps and the device's restarts
     for iv in ivs:
         a, b = iv.start, iv.end  # end: the first non-still centre → exclusive stop
         inner = cuts[(cuts > a) & (cuts < b)]
@@ -808,7 +808,7 @@ def _plausible(m: np.ndarray) -> bool:
 
 def _transitions(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray]):
     trans, u0, u1 = [], [], []
-    cuts = data.gaps[:, 0] if len(data.gaps) else np.zeros(0, int)
+    cuts = data.cuts()  # the gaps and the device's restarts
     for k in range(len(ivs) - 1):
         a = ivs[k].stop - 1
         b = ivs[k + 1].start

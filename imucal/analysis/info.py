@@ -56,7 +56,8 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                         nominal_rate_hz=session.config.rate_hz, dropped=session.dropped,
                         lost_before=session.lost_before, lost_after=session.lost_after,
                         gap_count=0,
-                        gaps=[], gaps_truncated=False, source=session.config.source,
+                        gaps=[], gaps_truncated=False, restart_count=0, restarts=[],
+                        source=session.config.source,
                         temperature_c=None,
                         saturated_samples=0, possibly_clipped=False, clipping_warning=None)
             return info
@@ -111,7 +112,8 @@ def _session_info(path: Path, session: Session) -> dict:
 
 LISTED_GAPS = 100
 """``gaps`` lists the first this many gaps (``gap_count`` counts them all, ``gaps_truncated``
-says whether the list stops short)."""
+says whether the list stops short); ``restarts`` the first this many restarts of the device
+(``restart_count`` counts them all)."""
 
 
 def _add_data(info: dict, data: ImuData) -> None:
@@ -127,6 +129,9 @@ def _add_data(info: dict, data: ImuData) -> None:
         gaps=[{"index": int(i), "t": float(data.t[i]), "missing": int(m)}
               for i, m in data.gaps[:LISTED_GAPS]],
         gaps_truncated=len(data.gaps) > LISTED_GAPS,
+        restart_count=int(len(data.restarts)),
+        restarts=[{"index": int(i), "t": float(data.t[i]), "gap_s": float(data.t[i] - data.t[i - 1])}
+                  for i in data.restarts[:LISTED_GAPS]],
         source=data.source,
         temperature_c=None if data.temp is None else
         {"min": float(np.min(data.temp)), "max": float(np.max(data.temp)),

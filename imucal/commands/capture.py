@@ -314,6 +314,8 @@ def _record_live(cap, src, output, duration, stop, ros_imu: bool = False,
         t.add_row("rate", f"{s.rate_hz:.1f} Hz")
         t.add_row("samples", f"{s.samples:,}")
         t.add_row("dropped", f"{s.dropped}")
+        if s.restarts:
+            t.add_row("device restarts", f"{s.restarts} (samples kept, a new run each)")
         t.add_row("FIFO overflows", f"{s.overflows}")
         t.add_row("temperature", "—" if s.temperature_c is None else f"{s.temperature_c:.2f} °C")
         t.add_row("still", "[green]yes[/]" if s.still else "[yellow]moving[/]")

@@ -84,6 +84,13 @@ def info_cmd(
         rows.append(("", f"  at t = {g['t']:.3f} s (sample {g['index']}): {g['missing']} lost"))
     if info.get("lost_after"):
         rows.append(("", f"  after the last sample: {info['lost_after']} lost"))
+    if info.get("restart_count"):
+        k = info["restart_count"]
+        rows.append(("restarts", f"the device restarted {'once' if k == 1 else f'{k} times'}: "
+                     "each a segment boundary, timed on from the host's clock"))
+        for r in info["restarts"][:5]:
+            rows.append(("", f"  at t = {r['t']:.3f} s (sample {r['index']}), "
+                         f"{r['gap_s']:.3f} s after the sample before"))
     if info.get("temperature_c"):
         tc = info["temperature_c"]
         rows.append(("temperature", f"{tc['min']:.2f} … {tc['max']:.2f} °C"))

@@ -68,6 +68,14 @@ class CaptureStats:
     ended_by: str = ""
     events: list[str] = field(default_factory=list)
     poses: int = 0
+    restarts: int = 0
+    """Times the device restarted mid-capture (its counter and clock began again)."""
+
+
+SEEN_SAMPLES = 256
+"""Samples whose (counter, device time) the recorder remembers: a link repeats a recent frame,
+never one this old."""
+_PAIR = np.dtype([("counter", "<i8"), ("dev", "<i8")])
 
 
 class Recorder:
@@ -91,6 +99,12 @@ class Recorder:
         self.window = max(10, int(config.rate_hz or 100))
         self.arrivals: deque[tuple[float, int]] = deque()
         self.first_dev: int | None = None
+        self.last_dev: int | None = None
+        self.device_before_s = 0.0
+        """Device time recorded in the runs before the device's last restart."""
+        self.seen: np.ndarray = np.zeros(0, _PAIR)
+        """The last :data:`SEEN_SAMPLES` samples' (counter, device time): a frame the link
+        repeats is one of these; a restarted device's is not."""
 
     def add(self, ch: Chunk) -> None:
         n = len(ch.raw)
@@ -99,7 +113,7 @@ class Recorder:
             self.stats.overflows += sum("overflow" in e.lower() for e in ch.events)
         if n == 0:
             return
-        ch = self._forward_only(ch)
+        ch, restarts = self._forward_only(ch)
         n = len(ch.raw)
         if n == 0:
             return
@@ -108,13 +122,19 @@ class Recorder:
         steps %= 1 << 32
         if self.last_counter is None:
             steps[0] = 1
+        steps[restarts] = 1  # a restart drops nothing: the new run counts from its start
         self.stats.dropped += int(np.sum(np.maximum(steps - 1, 0)))
         self.last_counter = int(c[-1])
         self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
         self.stats.samples += n
         if self.first_dev is None:
             self.first_dev = int(ch.device_time_us[0])
-        self.stats.device_s = (int(ch.device_time_us[-1]) - self.first_dev) * 1e-6
+        for i in restarts:  # --duration counts the device time of every run
+            self.device_before_s += (int(ch.device_time_us[i - 1]) if i else
+                                     int(self.last_dev or 0)) * 1e-6 - self.first_dev * 1e-6
+            self.first_dev = int(ch.device_time_us[i])
+        self.last_dev = int(ch.device_time_us[-1])
+        self.stats.device_s = self.device_before_s + (self.last_dev - self.first_dev) * 1e-6
         now = time.monotonic()
         self.arrivals.append((now, n))
         while self.arrivals and now - self.arrivals[0][0] > 2.0:
@@ -135,8 +155,12 @@ class Recorder:
         if self.observer is not None:
             self.observer(ch, self.stats)
 
-    def _forward_only(self, ch: Chunk) -> Chunk:
-        """Drop samples whose counter does not move forward (a frame the link duplicated)."""
+    def _forward_only(self, ch: Chunk) -> tuple[Chunk, list[int]]:
+        """Drop samples whose counter does not move forward (a frame the link duplicated),
+        except where the device restarted (a brown-out, its reset button): its counter and its
+        clock both step back to a sample not seen before — those are kept, a new run
+        (docs/session-format.md, "A device that restarts"). Returns the chunk and the rows
+        of it at which a run begins."""
         c = ch.counter.astype(np.int64)
         prev = self.last_counter
         first = c[0] if prev is None else prev
@@ -144,18 +168,45 @@ class Recorder:
         if prev is None:
             steps[0] = 1
         if np.all((steps > 0) & (steps < (1 << 31))):  # the usual case: all move forward
-            return ch
+            self._remember(ch)
+            return ch, []
+        dev = ch.device_time_us.astype(np.int64)
+        seen = {(int(a), int(b)) for a, b in zip(self.seen["counter"], self.seen["dev"],
+                                                 strict=True)}
+        prev_dev = self.last_dev
         keep = np.ones(len(c), bool)
+        starts: list[int] = []
         for i in range(len(c)):  # a duplicate is in this chunk: sort it out sample by sample
             if prev is not None and not 0 < (c[i] - prev) % (1 << 32) < (1 << 31):
-                keep[i] = False
-            else:
-                prev = c[i]
-        if keep.all():
-            return ch
-        self.stats.events.append("duplicated frames from the link were dropped")
-        return Chunk(ch.raw[keep], ch.counter[keep], ch.device_time_us[keep],
-                     ch.log_time_ns[keep], ch.events)
+                if prev_dev is not None and dev[i] < prev_dev and \
+                        (int(c[i]), int(dev[i])) not in seen:
+                    starts.append(i)  # the device restarted
+                    self.stats.restarts += 1
+                    self.stats.events.append(
+                        f"the device restarted (its counter went back from {prev:,} to "
+                        f"{int(c[i]):,}, its clock from {prev_dev * 1e-6:.3f} to "
+                        f"{dev[i] * 1e-6:.3f} s): the samples after it are kept as a new run")
+                else:
+                    keep[i] = False
+                    continue
+            prev, prev_dev = c[i], dev[i]
+            seen.add((int(c[i]), int(dev[i])))
+        if not keep.all():
+            self.stats.events.append("duplicated frames from the link were dropped")
+            kept_rows = np.cumsum(keep) - 1
+            starts = [int(kept_rows[i]) for i in starts]
+            ch = Chunk(ch.raw[keep], ch.counter[keep], ch.device_time_us[keep],
+                       ch.log_time_ns[keep], ch.events)
+        self._remember(ch)
+        return ch, starts
+
+    def _remember(self, ch: Chunk) -> None:
+        """Keep the last :data:`SEEN_SAMPLES` samples' (counter, device time)."""
+        k = min(len(ch.counter), SEEN_SAMPLES)
+        new = np.empty(k, _PAIR)
+        new["counter"] = ch.counter[-k:] if k else []
+        new["dev"] = ch.device_time_us[-k:] if k else []
+        self.seen = np.concatenate([self.seen, new])[-SEEN_SAMPLES:]
 
     def last(self, n: int) -> np.ndarray:
         if not self.recent:

@@ -202,7 +202,7 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         del pos, ok
     poses = []
     for p in session.poses:
-        a, b = _pose_rows(session, counter, p.start_counter, p.stop_counter)
+        a, b = session.pose_rows(p, counter)
         if b > a:
             poses.append(PoseSpan(p.pose, a, b, p.label, p.expected_up))
     gaps = gaps_from_counter(counter)
@@ -259,22 +259,6 @@ def session_timebase(session: Session, counter: np.ndarray | None = None) -> Tim
         return fit_timebase(counter, session.device_time_us, host_stamped=host)
     return fit_runs(counter, session.device_time_us, session.log_time_ns, session.restarts,
                     host_stamped=host)
-
-
-def _pose_rows(session: Session, counter: np.ndarray, start: int, stop: int
-               ) -> tuple[int, int]:
-    """The rows [a, b) of a pose annotation's device counters ``start``…``stop``. With the
-    device's restarts the counters repeat from run to run: the first run holding the pose's
-    first counter is taken (an annotation records counters, not the run)."""
-    if not session.restarts:
-        return (int(np.searchsorted(counter, start, side="left")),
-                int(np.searchsorted(counter, stop, side="right")))
-    for run in session.runs():
-        u = unwrap_counter(session.counter[run])
-        if u.size and u[0] <= start <= u[-1]:
-            return (run.start + int(np.searchsorted(u, start, side="left")),
-                    run.start + int(np.searchsorted(u, stop, side="right")))
-    return 0, 0
 
 
 def sample_values(raw: np.ndarray, cfg: SensorConfig

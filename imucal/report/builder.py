@@ -21,6 +21,8 @@ def session_section(report: Report, data, info: dict | None = None, prefix: str 
     rows = [["samples", f"{data.n:,}"], ["duration", f"{data.duration_s:.2f} s"],
             ["rate", f"{data.rate_hz:.3f} Hz"], ["source", data.source],
             ["dropped samples", f"{data.dropped} in {len(data.gaps)} gap(s)"]]
+    if len(data.restarts):
+        rows.append(["device restarts", f"{len(data.restarts)} (each a segment boundary)"])
     if data.temp is not None:
         rows.append(["temperature", f"{np.min(data.temp):.2f} … {np.max(data.temp):.2f} °C"])
     cfg = data.config
@@ -38,17 +40,24 @@ def session_section(report: Report, data, info: dict | None = None, prefix: str 
         s.heading("Gaps")
         s.table(["at t, s", "sample", "samples lost"],
                 [[f"{data.t[i]:.3f}", int(i), int(m)] for i, m in data.gaps[:50]])
+    if len(data.restarts):
+        s.heading("Device restarts")
+        s.table(["at t, s", "sample", "gap before, s (host clock)"],
+                [[f"{data.t[i]:.3f}", int(i), f"{data.t[i] - data.t[i - 1]:.3f}"]
+                 for i in data.restarts[:50]])
     for n in data.notes:
         s.text(n, "note")
 
 
 def timeseries_section(report: Report, data, spans=None, prefix: str = "") -> None:
     s = report.add(Section(f"{prefix}timeseries", "Raw time series"))
-    gaps = [data.t[i] for i, _ in data.gaps] if len(data.gaps) else None
+    cuts = data.cuts()  # the gaps and the device's restarts
+    gaps = [data.t[i] for i in cuts] if len(cuts) else None
     span_t = [(data.t[a], data.t[min(b, data.n) - 1]) for a, b in spans] if spans else None
     s.plot(plots.time_series(data.t, data.accel, data.gyro, span_t, gaps),
            "Min/max envelope per bucket (shaded) and bucket mean (line); shaded yellow: still "
-           "intervals used for calibration; dotted: gaps from dropped samples.")
+           "intervals used for calibration; dotted: gaps from dropped samples"
+           + (", and the device's restarts." if len(data.restarts) else "."))
 
 
 def calibration_sections(report: Report, result, prefix: str = "") -> None:

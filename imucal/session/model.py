@@ -94,9 +94,13 @@ class Pose:
     stop_counter: int
     label: str = ""
     expected_up: list[float] | None = None
+    log_time_ns: int | None = field(default=None, compare=False)
+    """The host's log time of its message (not part of the annotation): which run of a device
+    that restarted the counters are of (:meth:`Session.pose_rows`)."""
 
     def to_json(self) -> str:
         d = asdict(self)
+        del d["log_time_ns"]
         if d["expected_up"] is None:
             del d["expected_up"]
         return json.dumps(d)
@@ -162,6 +166,29 @@ class Session:
     def runs(self) -> list[slice]:
         """The samples of each run between the device's restarts (one slice without any)."""
         return run_slices(self.samples, self.restarts)
+
+    def pose_rows(self, pose: Pose, counter: np.ndarray | None = None) -> tuple[int, int]:
+        """The rows [a, b) of a pose annotation's counters (``counter``: the
+        :meth:`unwrapped_counter`, when at hand). After a restart of the device its counters
+        repeat from run to run: the pose is taken in the last run holding its first counter
+        that began no later than the pose's message was logged (capture writes it when the
+        pose ends), else the first run holding it."""
+        if not self.restarts:
+            c = self.unwrapped_counter() if counter is None else counter
+            return (int(np.searchsorted(c, pose.start_counter, side="left")),
+                    int(np.searchsorted(c, pose.stop_counter, side="right")))
+        found: list[tuple[int, int, int]] = []
+        for run in self.runs():
+            u = unwrap_counter(self.counter[run])
+            if u.size and u[0] <= pose.start_counter <= u[-1]:
+                found.append((int(self.log_time_ns[run.start]) if len(self.log_time_ns) else 0,
+                              run.start + int(np.searchsorted(u, pose.start_counter, "left")),
+                              run.start + int(np.searchsorted(u, pose.stop_counter, "right"))))
+        if not found:
+            return 0, 0
+        logged = [f for f in found if pose.log_time_ns is not None and f[0] <= pose.log_time_ns]
+        _, a, b = (logged or found)[-1 if logged else 0]
+        return a, b
 
     @property
     def dropped(self) -> int:

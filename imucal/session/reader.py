@@ -775,7 +775,7 @@ class _Reader:
                     d = json.loads(bytes(data))
                 self.poses.append(Pose(**{k: d[k] for k in
                                           ("pose", "start_counter", "stop_counter", "label",
-                                           "expected_up") if k in d}))
+                                           "expected_up") if k in d}, log_time_ns=log_time))
             except (ValueError, TypeError, KeyError, struct.error, UnicodeDecodeError):
                 self.notes.append("a damaged pose annotation was skipped")
 
@@ -1944,7 +1944,10 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     if len(truth_ids) > 1:
         truth_ids.sort(key=lambda cid: r.sink_of(cid).n == 0)
     if truth_ids:
-        t, truth_restarts, truth_note = _channel_rows(r, truth_ids, "ground-truth rows", None)
+        c = s["counter"]
+        pairs = {(int(c[i - 1]), int(c[i])) for i in restarts}
+        t, truth_restarts, truth_note = _channel_rows(r, truth_ids, "ground-truth rows", None,
+                                                      pairs)
         if len(t["counter"]):
             truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"],
                           restarts=truth_restarts)
@@ -1999,7 +2002,8 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     )
 
 
-def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None
+def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None,
+                  pairs: set[tuple[int, int]] | None = None,
                   ) -> tuple[dict[str, np.ndarray], list[int], str]:
     """The rows of the sample (or ground-truth) channels ``ids`` (the first with rows first) in
     order (:func:`_in_counter_order`), the rows where the device restarted, and the damage found.
@@ -2010,7 +2014,8 @@ def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None
     with_rows = [cid for cid in ids if r.sink_of(cid).n] or ids[:1]
     parts, notes = [], []
     for cid in with_rows:
-        cols, restarts, note = _in_counter_order(r.sink_of(cid).result(), what, clock)
+        cols, restarts, note = _in_counter_order(r.sink_of(cid).result(), what, clock,
+                                                 pairs=pairs)
         parts.append(cols)
         if note:
             notes.append(note if len(with_rows) == 1 else f"{_topic_of(r, cid)}: {note}")
@@ -2019,7 +2024,7 @@ def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None
     joined = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     counts = ", ".join(f"{_topic_of(r, cid)} {len(p['counter']):,}" for cid, p in
                        zip(with_rows, parts, strict=True))
-    cols, restarts, both = _in_counter_order(joined, what, clock, merged=True)
+    cols, restarts, both = _in_counter_order(joined, what, clock, merged=True, pairs=pairs)
     r.notes.append(f"the file holds both layouts' {what} ({counts}; an `mcap merge` of two "
                    f"recordings?): both read and merged by counter, {len(cols['counter']):,} "
                    f"{what} in all" + (f"; {both}" if both else ""))
@@ -2033,7 +2038,8 @@ def _topic_of(r: _Reader, cid: int) -> str:
 
 
 def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None = None,
-                      merged: bool = False) -> tuple[dict[str, np.ndarray], list[int], str]:
+                      merged: bool = False, pairs: set[tuple[int, int]] | None = None,
+                      ) -> tuple[dict[str, np.ndarray], list[int], str]:
     """The rows of ``cols`` (a channel's fields, ``counter`` and ``log_time`` among them) in
     device-counter order within each run of the device (between its restarts), the rows where
     each later run begins, and what was wrong ("" when nothing was: the counter only steps
@@ -2053,14 +2059,18 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
 
     ``merged``: the rows are two channels' (both layouts in one file, finding R6-5), each
     already in order: rows out of order are no damage, an exact repeat is a sample held in both
-    (kept once), and a counter holding different values in the two is refused."""
+    (kept once), and a counter holding different values in the two is refused. ``pairs``: for
+    the ground truth (no device clock, and in the block layout one log time per block), the
+    (counter before, counter after) of the samples' restarts: a step back of the truth's
+    counter is a restart when it is one of these and its log time is no earlier than any
+    before."""
     counter = cols["counter"]
     if counter_steps_forward(counter):
         return cols, [], ""
     u = unwrap_counter(counter)
     log = cols["log_time"].astype(np.int64)
     dev = cols.get(clock) if clock else None
-    starts = _restart_rows(u, dev, log)
+    starts = _restart_rows(u, dev, log, pairs, counter)
     if starts.size:
         forward = np.diff(u) > 0
         forward[starts - 1] = True
@@ -2069,7 +2079,7 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
     n = len(u)
     order = np.argsort(log, kind="stable")
     starts = _restart_rows(unwrap_counter(counter[order]), None if dev is None else dev[order],
-                           log[order])
+                           log[order], pairs, counter[order])
     if not starts.size:  # no restart: the whole recording is one run, in file order
         order = np.arange(n)
     del log
@@ -2109,18 +2119,27 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
                             "written twice): " + ", ".join(parts))
 
 
-def _restart_rows(u: np.ndarray, dev: np.ndarray | None, log: np.ndarray) -> np.ndarray:
+def _restart_rows(u: np.ndarray, dev: np.ndarray | None, log: np.ndarray,
+                  pairs: set[tuple[int, int]] | None = None, counter: np.ndarray | None = None,
+                  ) -> np.ndarray:
     """The rows (in the order given) where the device restarted: the unwrapped counter ``u``
-    does not step forward, the device clock ``dev`` (when there is one) steps back, and the
-    host's log time ``log`` (int64 ns) is later than every row's before. Chunks swapped or
-    written twice step the log time back, or repeat it, with the counter."""
-    if u.size < 2:
+    does not step forward, the device clock ``dev`` steps back, and the host's log time ``log``
+    (int64 ns) is later than every row's before. Chunks swapped or written twice step the log
+    time back, or repeat it, with the counter. Rows without a device clock (the ground truth):
+    a step back whose (counter before, counter after) is one of the samples' restarts
+    (``pairs``, of the raw ``counter``), its log time no earlier than any before."""
+    if u.size < 2 or (dev is None and not pairs):
         return np.zeros(0, np.int64)
     back = np.diff(u) <= 0
+    before = np.maximum.accumulate(log)[:-1]
     if dev is not None:
-        back &= dev[1:] < dev[:-1]
-    back &= log[1:] > np.maximum.accumulate(log)[:-1]
-    return np.flatnonzero(back) + 1
+        back &= (dev[1:] < dev[:-1]) & (log[1:] > before)
+        return np.flatnonzero(back) + 1
+    back &= log[1:] >= before
+    rows = np.flatnonzero(back) + 1
+    assert counter is not None and pairs is not None
+    return np.array([i for i in rows.tolist()
+                     if (int(counter[i - 1]), int(counter[i])) in pairs], np.int64)
 
 
 def _one_run(cols: dict[str, np.ndarray], rows: np.ndarray) -> tuple[np.ndarray, int, int]:

@@ -553,14 +553,22 @@ def write_session(path: str | Path, session, compression: str | None = None,
             w.add_metadata(name, values)
         t_first = int(session.log_time_ns[0]) if session.samples else 0
         for p in session.poses:
-            w.write_pose(p, t_first)
+            # at its own log time when known (which run of a device that restarted it is of)
+            w.write_pose(p, t_first if p.log_time_ns is None or not session.restarts
+                         else p.log_time_ns)
         for i in range(0, session.samples, 1 << 20):
             s = slice(i, i + (1 << 20))
             w.write_samples(session.raw[s], session.counter[s], session.device_time_us[s],
                             session.log_time_ns[s])
         if truth is not None and len(truth.counter):
             # truth log times follow the samples with the same counter
-            pos = np.searchsorted(session.counter, truth.counter)
+            if session.restarts:  # the counters repeat from run to run: on the continued one
+                from imucal.session.model import continued_counter, run_shifts
+
+                pos = np.searchsorted(session.unwrapped_counter(), continued_counter(
+                    truth.counter, truth.restarts, run_shifts(session.counter, session.restarts)))
+            else:
+                pos = np.searchsorted(session.counter, truth.counter)
             pos = np.clip(pos, 0, max(session.samples - 1, 0))
             lt = session.log_time_ns[pos] if session.samples else np.zeros(len(truth.counter),
                                                                            np.uint64)
