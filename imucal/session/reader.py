@@ -1944,8 +1944,8 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     if len(truth_ids) > 1:
         truth_ids.sort(key=lambda cid: r.sink_of(cid).n == 0)
     if truth_ids:
-        c = s["counter"]
-        pairs = {(int(c[i - 1]), int(c[i])) for i in restarts}
+        sc = s["counter"]
+        pairs = {(int(sc[i - 1]), int(sc[i])) for i in restarts}
         t, truth_restarts, truth_note = _channel_rows(r, truth_ids, "ground-truth rows", None,
                                                       pairs)
         if len(t["counter"]):
@@ -2021,9 +2021,11 @@ def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None,
             notes.append(note if len(with_rows) == 1 else f"{_topic_of(r, cid)}: {note}")
     if len(parts) == 1:
         return cols, restarts, "; ".join(notes)
-    joined = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     counts = ", ".join(f"{_topic_of(r, cid)} {len(p['counter']):,}" for cid, p in
                        zip(with_rows, parts, strict=True))
+    first = [int(p["log_time"][0]) if len(p["log_time"]) else 0 for p in parts]
+    parts = [parts[j] for j in np.argsort(first, kind="stable")]  # the earlier recording first
+    joined = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     cols, restarts, both = _in_counter_order(joined, what, clock, merged=True, pairs=pairs)
     r.notes.append(f"the file holds both layouts' {what} ({counts}; an `mcap merge` of two "
                    f"recordings?): both read and merged by counter, {len(cols['counter']):,} "
@@ -2074,25 +2076,21 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
     if starts.size:
         forward = np.diff(u) > 0
         forward[starts - 1] = True
-        if forward.all():  # only restarts: every run in order as it is
-            return cols, starts.tolist(), ""
+        if forward.all() and bool(np.all(np.diff(log) >= 0)):  # only restarts: every run in
+            return cols, starts.tolist(), ""  # order as it is (and the host's time too)
     n = len(u)
-    order = np.argsort(log, kind="stable")
-    starts = _restart_rows(unwrap_counter(counter[order]), None if dev is None else dev[order],
-                           log[order], pairs, counter[order])
-    if not starts.size:  # no restart: the whole recording is one run, in file order
-        order = np.arange(n)
-    del log
-    kept, restarts = [], []
+    order, starts = _runs_by_host_time(u, counter, dev, log, pairs)
+    del u, log
+    kept: list[np.ndarray] = []
+    restarts: list[int] = []
     equal = clash = 0
-    for run in run_slices(n, starts):
-        rows = order[run]
-        idx, n_equal, n_clash = _one_run(cols, rows)
+    for sl in run_slices(n, starts):
+        idx, n_equal, n_clash = _one_run(cols, order[sl])
         equal += n_equal
         clash += n_clash
         if len(idx):
             if kept:
-                restarts.append(sum(len(k) for k in kept))
+                restarts.append(int(sum(len(k) for k in kept)))
             kept.append(idx)
     idx = np.concatenate(kept) if kept else np.zeros(0, np.int64)
     cols = {k: v[idx] for k, v in cols.items()}
@@ -2122,24 +2120,81 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
 def _restart_rows(u: np.ndarray, dev: np.ndarray | None, log: np.ndarray,
                   pairs: set[tuple[int, int]] | None = None, counter: np.ndarray | None = None,
                   ) -> np.ndarray:
-    """The rows (in the order given) where the device restarted: the unwrapped counter ``u``
-    does not step forward, the device clock ``dev`` steps back, and the host's log time ``log``
-    (int64 ns) is later than every row's before. Chunks swapped or written twice step the log
-    time back, or repeat it, with the counter. Rows without a device clock (the ground truth):
+    """The rows (in the order given) where the device may have restarted: the unwrapped
+    counter ``u`` does not step forward, nor does the device clock ``dev``, while the host's
+    log time ``log`` (int64 ns) does. Chunks swapped or written twice step the log time back,
+    or repeat it, with the counter (a chunk moved ahead of others makes a candidate that
+    :func:`_runs_by_host_time` finds is none). Rows without a device clock (the ground truth):
     a step back whose (counter before, counter after) is one of the samples' restarts
-    (``pairs``, of the raw ``counter``), its log time no earlier than any before."""
+    (``pairs``, of the raw ``counter``), its log time no earlier than the row's before."""
     if u.size < 2 or (dev is None and not pairs):
         return np.zeros(0, np.int64)
     back = np.diff(u) <= 0
-    before = np.maximum.accumulate(log)[:-1]
     if dev is not None:
-        back &= (dev[1:] < dev[:-1]) & (log[1:] > before)
+        back &= (dev[1:] <= dev[:-1]) & (log[1:] > log[:-1])
         return np.flatnonzero(back) + 1
-    back &= log[1:] >= before
+    back &= log[1:] >= log[:-1]
     rows = np.flatnonzero(back) + 1
     assert counter is not None and pairs is not None
     return np.array([i for i in rows.tolist()
                      if (int(counter[i - 1]), int(counter[i])) in pairs], np.int64)
+
+
+STRETCH_LOG_JUMP_NS = 1_000_000_000
+"""A step of the host's log time this long (ns) between two rows also ends a stretch
+(:func:`_runs_by_host_time`): splitting one more is harmless, its pieces found to go on."""
+
+
+def _runs_by_host_time(u: np.ndarray, counter: np.ndarray, dev: np.ndarray | None,
+                       log: np.ndarray, pairs: set[tuple[int, int]] | None,
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """The rows run by run of the device (each in file order) and where each run after the
+    first begins in that order, for rows out of order: the file is cut into stretches — rows in
+    a row whose counter, device clock and log time all go forward (a log step over
+    :data:`STRETCH_LOG_JUMP_NS` also cuts), each a piece of one run, a chunk moved keeping its
+    log times — and the stretches taken in order of their first log time: one that was logged
+    after every row of the run so far and takes the counter (and the device clock) back to at
+    most where the run reached begins a new run (without a device clock, the ground truth: its
+    (counter before, counter after) is one of the samples' restarts, ``pairs``, and it was
+    logged no earlier); any other stretch is more of the current run (a chunk swapped, or
+    written twice, within it)."""
+    n = len(u)
+    cut = (np.diff(u) <= 0) | (log[1:] < log[:-1]) | (log[1:] - log[:-1] > STRETCH_LOG_JUMP_NS)
+    if dev is not None:
+        cut |= dev[1:] < dev[:-1]
+    first = np.r_[0, np.flatnonzero(cut) + 1]
+    last = np.r_[first[1:] - 1, n - 1]
+    by_log = np.argsort(log[first], kind="stable")
+    run_of = np.zeros(len(first), np.int64)
+    k = 0
+    hi_c = hi_d = hi_l = None
+    prev_last = -1
+    for j in by_log.tolist():
+        a, b = int(first[j]), int(last[j])
+        c0, c1 = int(u[a]), int(u[b])
+        d0 = d1 = 0
+        if dev is not None:
+            d0, d1 = int(dev[a]), int(dev[b])
+        l0, l1 = int(log[a]), int(log[b])
+        if hi_c is None:
+            hi_c, hi_d, hi_l = c1, d1, l1
+        else:
+            assert hi_d is not None and hi_l is not None
+            if dev is not None:
+                new = l0 > hi_l and c0 <= hi_c and d0 <= hi_d
+            else:
+                new = bool(pairs) and l0 >= hi_l and c0 <= hi_c and \
+                    (int(counter[prev_last]), int(counter[a])) in (pairs or set())
+            if new:
+                k += 1
+                hi_c, hi_d, hi_l = c1, d1, l1
+            else:
+                hi_c, hi_d, hi_l = max(hi_c, c1), max(hi_d, d1), max(hi_l, l1)
+        run_of[j] = k
+        prev_last = b
+    row_run = np.repeat(run_of, last - first + 1)
+    order = np.argsort(row_run, kind="stable")  # run by run, each in file order
+    return order, np.flatnonzero(np.diff(row_run[order]) > 0) + 1
 
 
 def _one_run(cols: dict[str, np.ndarray], rows: np.ndarray) -> tuple[np.ndarray, int, int]:

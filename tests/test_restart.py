@@ -1,0 +1,361 @@
+"""A device that restarts mid-recording (a brown-out, its reset button): its counter and its clock
+begin again at 0 while the host's log time goes on. The reader keeps every sample, the restart is
+a segment boundary (the later run timed on from the host's clock, no dropped samples), warned in
+one line, listed by ``info``, kept by ``repair``; chunks swapped around a restart are still put
+back in order (docs/session-format.md, "A device that restarts")."""
+
+import json
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from imucal.device.capture import Recorder
+from imucal.device.sources import Chunk
+from imucal.io.load import load_imu, load_imu_and_session, load_session_counts
+from imucal.session import records as mr
+from imucal.session.model import SensorConfig, Truth
+from imucal.session.reader import read_session, read_session_reference
+from imucal.session.writer import _SAMPLE_COLUMNS, SessionWriter, _block_length, write_session
+from tests.conftest import make_session, run_here
+
+T0 = 1_700_000_000_000_000_000
+RATE = 100.0
+
+
+def restarted(n: int, starts: list[int], off_s: list[float], boot_us: int = 5):
+    """Counters, device times (µs) and host log times (ns) of a 100 Hz recording whose device
+    restarted at rows ``starts``, each after ``off_s`` seconds off (the host's clock goes on)."""
+    run = np.zeros(n, int)
+    for s in starts:
+        run[s:] += 1
+    edges = [0, *starts, n]
+    k = np.concatenate([np.arange(b - a) for a, b in zip(edges[:-1], edges[1:], strict=True)])
+    counter = k.astype(np.uint32)
+    dev = (k * 10_000 + boot_us).astype(np.uint64)
+    extra = np.concatenate([[0.0], np.cumsum(off_s)])[run]
+    log = (T0 + np.arange(n) * 10_000_000 + (extra * 1e9).astype(np.int64)).astype(np.uint64)
+    return counter, dev, log
+
+
+def write(path: Path, counter, dev, log, layout: str, chunk_samples: int = 400,
+          truth: bool = False) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    raw = rng.integers(-100, 100, (len(counter), 7)).astype(np.int16)
+    raw[:, 2] += 16384
+    w = SessionWriter(path, SensorConfig(source="serial", rate_hz=RATE), layout=layout,
+                      chunk_samples=chunk_samples, with_truth=truth)
+    w.write_samples(raw, counter, dev, log)
+    if truth:
+        q = np.zeros((len(counter), 4))
+        q[:, 0] = np.arange(len(counter))  # each truth row names its sample
+        w.write_truth(counter, q, np.zeros((len(counter), 3)), log)
+    w.close()
+    return raw
+
+
+def read_warned(path: Path):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        s = read_session(path)
+    return s, [str(w.message) for w in caught]
+
+
+@pytest.mark.parametrize("layout", ["blocks", "samples"])
+def test_the_leads_reproduction_keeps_every_sample(tmp_path, layout):
+    # 6,000 samples at 100 Hz, the board restarting at sample 3,500 after 2 s off: before, 1,000
+    # samples loaded with a damage warning (R6-1's reorder), and before that ~2³² dropped
+    counter, dev, log = restarted(6000, [3500], [2.0])
+    path = tmp_path / "r.mcap"
+    raw = write(path, counter, dev, log, layout, chunk_samples=4096)
+    s, warned = read_warned(path)
+    assert s.samples == 6000 and s.restarts == [3500] and not s.truncated
+    assert np.array_equal(s.raw, raw) and np.array_equal(s.counter, counter)
+    assert s.dropped == 0
+    assert len(warned) == 1 and "\n" not in warned[0]
+    assert "restarted once" in warned[0] and "sample 3,500" in warned[0]
+    assert "every sample kept" in warned[0] and "steps back or repeats" not in warned[0]
+    data = load_imu(path)
+    assert data.n == 6000 and data.dropped == 0 and np.all(np.diff(data.t) > 0)
+    assert data.t[3499] == pytest.approx(34.99, abs=1e-9)
+    assert data.t[3500] - data.t[3499] == pytest.approx(2.01, abs=1e-6)  # the host's gap
+    assert data.rate_hz == pytest.approx(RATE, rel=1e-9)
+    assert [(g.start, g.stop) for g in data.segments()] == [(0, 3500), (3500, 6000)]
+    counts = load_session_counts(path)
+    assert counts is not None and np.array_equal(counts.t, data.t)  # export's time base
+
+
+def test_several_restarts_and_one_in_the_first_chunk(tmp_path):
+    starts = [30, 1000, 1001, 2500]  # the first within the first chunk; a run of one sample
+    counter, dev, log = restarted(4000, starts, [0.7, 1.2, 0.4, 3.0])
+    path = tmp_path / "many.mcap"
+    raw = write(path, counter, dev, log, "blocks")
+    s, warned = read_warned(path)
+    assert s.restarts == starts and np.array_equal(s.raw, raw) and s.dropped == 0
+    assert len(warned) == 1 and "restarted 4 times" in warned[0] and "1 more" in warned[0]
+    data = load_imu(path)
+    gaps = np.diff(data.t)[np.array(starts) - 1]
+    # each gap the host's: off time plus one period (a run of one sample has no period of its
+    # own: the run before's)
+    assert gaps == pytest.approx([0.71, 1.21, 0.41, 3.01], abs=1e-6)
+    assert np.all(np.diff(data.t) > 0) and data.dropped == 0
+    info = json.loads(run_here("info", path, "--json").stdout)
+    assert info["restart_count"] == 4 and info["dropped"] == 0 and info["samples"] == 4000
+    assert [r["index"] for r in info["restarts"]] == starts
+    assert [r["gap_s"] for r in info["restarts"]] == pytest.approx([0.71, 1.21, 0.41, 3.01],
+                                                                   abs=1e-6)
+    assert "gap_count" in info and info["gap_count"] == 0  # the old keys kept
+    text = run_here("info", path).stdout
+    assert "restarted 4 times" in text and "sample 2500" in text
+
+
+def test_dropped_samples_inside_a_run_still_count(tmp_path):
+    counter, dev, log = restarted(3000, [1500], [1.0])
+    keep = np.ones(3000, bool)
+    keep[[100, 101, 2000]] = False  # two lost in the first run, one in the second
+    path = tmp_path / "lossy.mcap"
+    write(path, counter[keep], dev[keep], log[keep], "blocks")
+    data = load_imu(path)
+    assert data.dropped == 3 and data.restarts.tolist() == [1498]
+    assert [(int(i), int(m)) for i, m in data.gaps] == [(100, 2), (1998, 1)]
+    assert len(data.segments()) == 4
+
+
+def chunk_spans(data: bytes) -> tuple[bytes, list[bytes], bytes]:
+    """The file as its head, each chunk with its message indexes, and its tail."""
+    starts, end, pos = [], None, len(mr.MAGIC)
+    while pos + 9 <= len(data):
+        op, length = mr._REC_HEAD.unpack_from(data, pos)
+        if op == mr.OP_CHUNK:
+            starts.append(pos)
+        elif op == mr.OP_DATA_END:
+            end = pos
+            break
+        pos += 9 + length
+    assert end is not None
+    spans = [data[a:b] for a, b in zip(starts, [*starts[1:], end], strict=True)]
+    return data[: starts[0]], spans, data[end:]
+
+
+@pytest.mark.parametrize("layout", ["blocks", "samples"])
+@pytest.mark.parametrize("swap", [(1, 2), (3, 4), (4, 6)], ids=["before", "across", "after"])
+def test_a_restart_with_swapped_chunks(tmp_path, layout, swap):
+    # 400-sample chunks, the device restarting at row 1400 (inside chunk 3): chunks swapped
+    # before it, across it and after it are put back in order, the restart kept
+    counter, dev, log = restarted(3000, [1400], [1.5])
+    path = tmp_path / "w.mcap"
+    raw = write(path, counter, dev, log, layout, truth=True)
+    head, spans, tail = chunk_spans(path.read_bytes())
+    assert len(spans) > 12  # the samples' chunks first (8 or 9), then the truth's
+    a, b = swap
+    spans[a], spans[b] = spans[b], spans[a]
+    bad = tmp_path / "swapped.mcap"
+    bad.write_bytes(head + b"".join(spans) + tail)
+    s, warned = read_warned(bad)
+    assert np.array_equal(s.raw, raw) and np.array_equal(s.counter, counter)
+    assert s.restarts == [1400] and s.dropped == 0
+    assert s.truth is not None and s.truth.restarts == [1400]
+    assert np.array_equal(s.truth.q[:, 0], np.arange(3000))
+    assert any("restarted once" in w for w in warned)
+    assert any("out of counter order" in w for w in warned) == s.truncated
+    data = load_imu(bad)
+    assert np.all(np.diff(data.t) > 0) and data.dropped == 0
+    assert np.array_equal(data.truth_q[:, 0], np.arange(3000))  # each sample its own truth
+
+
+def test_a_duplicated_chunk_after_a_restart_is_dropped(tmp_path):
+    counter, dev, log = restarted(3000, [1400], [1.5])
+    path = tmp_path / "w.mcap"
+    raw = write(path, counter, dev, log, "blocks")
+    head, spans, tail = chunk_spans(path.read_bytes())
+    spans = [*spans[:5], spans[1], *spans[5:]]  # run 1's second chunk again, inside run 2
+    bad = tmp_path / "dup.mcap"
+    bad.write_bytes(head + b"".join(spans) + tail)
+    s, warned = read_warned(bad)
+    assert np.array_equal(s.raw, raw) and s.restarts == [1400] and s.truncated
+    assert any("repeated exactly (dropped)" in w for w in warned)
+
+
+@pytest.mark.parametrize("layout", ["blocks", "samples"])
+def test_repair_keeps_the_restart(tmp_path, layout):
+    counter, dev, log = restarted(3000, [1400, 2100], [1.5, 0.25])
+    path = tmp_path / "w.mcap"
+    raw = write(path, counter, dev, log, "blocks", truth=True)
+    out = tmp_path / "fixed.mcap"
+    run_here("repair", path, "-o", out, "--layout", layout)
+    s, warned = read_warned(out)
+    assert s.restarts == [1400, 2100] and np.array_equal(s.raw, raw)
+    assert np.array_equal(s.log_time_ns, log) and s.truth is not None
+    assert s.truth.restarts == [1400, 2100]
+    assert np.array_equal(s.truth.q[:, 0], np.arange(3000))
+    assert np.array_equal(load_imu(out).t, load_imu(path).t)
+
+
+def splice(src: Path, out: Path, gap_out: Path, cuts: list[tuple[float, float]]) -> list[int]:
+    """A simulated session whose device was off for ``off`` s at each ``at`` s of ``cuts``:
+    ``out`` with a restart after each (counter from 0, device clock from 1.5 s at boot), and
+    ``gap_out`` the same samples with the off time as dropped samples."""
+    s = read_session(src)
+    n, rate = s.samples, s.config.rate_hz
+    keep = np.ones(n, bool)
+    run = np.zeros(n, int)
+    for j, (at, off) in enumerate(cuts):
+        k = int(at * rate)
+        keep[k:k + int(off * rate)] = False
+        run[k + int(off * rate):] = j + 1
+    idx = np.searchsorted(s.counter, s.truth.counter)
+    tk = keep[idx]
+    truth = Truth(s.truth.counter[tk], s.truth.q[tk], s.truth.omega[tk])
+    gap = replace(s, raw=s.raw[keep], counter=s.counter[keep], log_time_ns=s.log_time_ns[keep],
+                  device_time_us=s.device_time_us[keep], truth=truth)
+    write_session(gap_out, gap)
+    counter, dev = s.counter.astype(np.int64), s.device_time_us.astype(np.int64)
+    for j in range(1, len(cuts) + 1):
+        first = int(np.argmax(run == j))
+        counter[first:] -= counter[first]
+        dev[first:] += 1_500_000 - dev[first]
+    restarts = (np.flatnonzero(np.diff(run[keep]) > 0) + 1).tolist()
+    truth_restarts = (np.flatnonzero(np.diff(run[idx][tk]) > 0) + 1).tolist()
+    poses = [replace(p, start_counter=int(counter[p.start_counter]),
+                     stop_counter=int(counter[p.stop_counter]),
+                     log_time_ns=int(s.log_time_ns[p.stop_counter])) for p in s.poses
+             if keep[p.start_counter] and keep[p.stop_counter]]
+    r = replace(gap, counter=counter[keep].astype(np.uint32), poses=poses,
+                device_time_us=dev[keep].astype(np.uint64), restarts=restarts,
+                truth=Truth(counter[idx][tk].astype(np.uint32), truth.q, truth.omega,
+                            restarts=truth_restarts))
+    write_session(out, r)
+    return restarts
+
+
+def test_downstream_commands_see_a_restart_as_a_gap(sim_dir, tmp_path):
+    # a simulated flight whose board was off 1.5 s at 12 s: every command gives what it gives
+    # for the same samples with the off time as a gap of dropped samples — but none dropped
+    src = make_session(sim_dir, "restart_flight", scenario="flight", seed=3, duration_s=25.0)
+    rs, gap = tmp_path / "rs.mcap", tmp_path / "gap.mcap"
+    assert splice(src, rs, gap, [(12.0, 1.5)]) == [2400]
+    a, b = load_imu(rs), load_imu(gap)
+    assert a.n == b.n and a.dropped == 0 and b.dropped == 300
+    assert np.allclose(a.t, b.t, atol=2e-3) and np.all(np.diff(a.t) > 0)
+    assert np.array_equal(a.truth_q, b.truth_q)
+    assert [(g.start, g.stop) for g in a.segments()] == [(g.start, g.stop) for g in b.segments()]
+    for method in ("quaternion", "smoother"):
+        fa = json.loads(run_here("fuse", rs, "--method", method, "--json").stdout)
+        fb = json.loads(run_here("fuse", gap, "--method", method, "--json").stdout)
+        assert fa["inclination_rmse_deg"] == pytest.approx(fb["inclination_rmse_deg"], rel=1e-3)
+        assert any("run in 2 pieces" in n for n in fa["notes"])  # not integrated across it
+        assert any("restarted once" in w for w in fa["warnings"])
+        assert not any("dropped samples" in n for n in fa["notes"])
+    csv = tmp_path / "rs.csv"
+    run_here("export", rs, "-o", csv)
+    t = np.loadtxt(csv, delimiter=",", skiprows=1, usecols=0)
+    assert len(t) == a.n and np.all(np.diff(t) > 0)
+
+
+def test_drift_and_calibrate_across_a_restart(sim_dir, tmp_path):
+    src = make_session(sim_dir, "restart_static", scenario="static", seed=2, duration_s=60.0,
+                       rate_hz=100.0)
+    rs, gap = tmp_path / "rs.mcap", tmp_path / "gap.mcap"
+    splice(src, rs, gap, [(20.0, 2.0), (40.0, 1.0)])
+    da = json.loads(run_here("drift", rs, "--json").stdout)
+    db = json.loads(run_here("drift", gap, "--json").stdout)
+    assert da["dropped"] == 0 and db["dropped"] == 300 and da["segments"] == db["segments"] == 3
+    for sensor in ("gyro", "accel"):
+        for x, y in zip(da[sensor]["noise_density"], db[sensor]["noise_density"], strict=True):
+            assert x == pytest.approx(y, rel=1e-4)
+    src = make_session(sim_dir, "restart_multi", scenario="multi-position", seed=3, poses=14,
+                       samples_per_pose=300)
+    rs, gap = tmp_path / "mrs.mcap", tmp_path / "mgap.mcap"
+    s = read_session(src)
+    mid = s.poses[7].start_counter / s.config.rate_hz - 0.5  # between two poses
+    splice(src, rs, gap, [(mid, 0.3)])
+    assert len(read_session(rs).poses) == len(read_session(gap).poses)
+    ca = json.loads(run_here("calibrate", rs, "--json", "-o", tmp_path / "a.json").stdout)
+    cb = json.loads(run_here("calibrate", gap, "--json", "-o", tmp_path / "b.json").stdout)
+    assert ca["accel"]["bias"] == pytest.approx(cb["accel"]["bias"], abs=1e-6)
+    assert ca["gyro"]["bias"] == pytest.approx(cb["gyro"]["bias"], abs=1e-6)
+
+
+def test_blocks_end_where_an_offset_would_step_back(tmp_path):
+    # the block layout keeps device and log times as a base plus uint32 offsets: a block must
+    # end before a time steps back below its base (the device clock at a restart; the host's
+    # clock set back) — the counter is kept whole and may step back anywhere
+    n = 3000
+    counter = np.arange(n, dtype=np.uint32)
+    dev = (np.arange(n) * 10_000 + 5).astype(np.uint64)
+    log = (T0 + np.arange(n) * 10_000_000).astype(np.uint64)
+    counter[1000:] -= 1000  # the counter alone back
+    dev[1700:] -= dev[1700] - 3  # the device clock back
+    log[2300:] -= np.uint64(5_000_000_000)  # the host's clock set back 5 s
+    path = tmp_path / "b.mcap"
+    raw = write(path, counter, dev, log, "blocks", chunk_samples=4096)
+    ref = read_session_reference(path)
+    assert np.array_equal(ref["raw"], raw) and np.array_equal(ref["counter"], counter)
+    assert np.array_equal(ref["device_time_us"], dev) and np.array_equal(ref["log_time"], log)
+    rows = np.zeros(n, _SAMPLE_COLUMNS)
+    rows["counter"], rows["device_time_us"], rows["log_time"] = counter, dev, log
+    assert _block_length(rows[900:1300]) == 400  # the counter back at 1000: no cut
+    assert _block_length(rows[1600:1900]) == 100  # the device clock back at 1700
+    assert _block_length(rows[2200:2400]) == 100  # the host's clock back at 2300
+
+
+class _Source:
+    config = SensorConfig(source="serial", rate_hz=RATE)
+
+
+def test_capture_keeps_a_restarted_devices_samples(tmp_path):
+    # the recorder used to drop every sample whose counter did not move forward as a frame the
+    # link duplicated: a restarted device's first 3,500 samples were lost
+    counter, dev, log = restarted(6000, [3500], [2.0], boot_us=1_500_000)
+    rng = np.random.default_rng(2)
+    raw = rng.integers(-50, 50, (6000, 7)).astype(np.int16)
+    raw[:, 2] += 16384
+    path = tmp_path / "cap.mcap"
+    rec = Recorder(path, _Source.config)
+    order = list(range(0, 6000, 50))
+    for a in order:
+        rows = list(range(a, a + 50))
+        if a == 2000:
+            rows = [*rows[:10], rows[9], *rows[10:]]  # the link repeats a frame
+        rows = np.array(rows)
+        rec.add(Chunk(raw[rows], counter[rows], dev[rows], log[rows]))
+    rec.close()
+    assert rec.stats.samples == 6000 and rec.stats.dropped == 0 and rec.stats.restarts == 1
+    assert rec.stats.device_s == pytest.approx(34.99 + 24.99, abs=1e-6)
+    assert any("restarted" in e for e in rec.stats.events)
+    assert any("duplicated frames" in e for e in rec.stats.events)
+    s = read_session(path, warn=False)
+    assert s.samples == 6000 and s.restarts == [3500] and np.array_equal(s.raw, raw)
+    data, _ = load_imu_and_session(path)
+    assert data.dropped == 0 and np.all(np.diff(data.t) > 0)
+
+
+@settings(max_examples=30, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data())
+def test_restarts_with_chunks_in_any_order(tmp_path_factory, data):
+    # the chunks of a recording with one or two restarts permuted, one maybe written twice: the
+    # samples come back as written, the restarts where they were
+    layout = data.draw(st.sampled_from(["blocks", "samples"]), label="layout")
+    starts = sorted(data.draw(st.sets(st.integers(1, 2399), min_size=1, max_size=2),
+                              label="restarts"))
+    counter, dev, log = restarted(2400, starts, [0.5 + i for i in range(len(starts))])
+    d = tmp_path_factory.mktemp("any")
+    path = d / "w.mcap"
+    raw = write(path, counter, dev, log, layout)
+    head, spans, tail = chunk_spans(path.read_bytes())
+    order = data.draw(st.permutations(range(len(spans))), label="order")
+    spans = [spans[i] for i in order]
+    if data.draw(st.booleans(), label="repeat"):
+        i = data.draw(st.integers(0, len(spans) - 1), label="which")
+        spans.insert(data.draw(st.integers(0, len(spans)), label="where"), spans[i])
+    bad = d / "bad.mcap"
+    bad.write_bytes(head + b"".join(spans) + tail)
+    s, warned = read_warned(bad)
+    assert np.array_equal(s.raw, raw) and np.array_equal(s.counter, counter)
+    assert s.restarts == starts and s.dropped == 0
+    assert sum("restarted" in w for w in warned) == 1
