@@ -359,3 +359,125 @@ def test_restarts_with_chunks_in_any_order(tmp_path_factory, data):
     assert np.array_equal(s.raw, raw) and np.array_equal(s.counter, counter)
     assert s.restarts == starts and s.dropped == 0
     assert sum("restarted" in w for w in warned) == 1
+
+
+def merged(paths: list[Path], out: Path) -> None:
+    """The messages, schemas, channels and metadata of the session files ``paths`` in one file
+    written by the ``mcap`` library (as ``mcap merge`` does)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(out, "wb") as f:
+        w = Writer(f)
+        w.start("ros2", "merge")
+        schemas: dict[str, int] = {}
+        channels: dict[str, int] = {}
+        names: set[str] = set()
+        for p in paths:
+            with open(p, "rb") as g:
+                r = make_reader(g)
+                for m in r.iter_metadata():
+                    if m.name not in names:
+                        names.add(m.name)
+                        w.add_metadata(m.name, dict(m.metadata))
+            with open(p, "rb") as g:
+                for schema, channel, msg in make_reader(g).iter_messages(log_time_order=False):
+                    if schema is not None and schema.name not in schemas:
+                        schemas[schema.name] = w.register_schema(schema.name, schema.encoding,
+                                                                 schema.data)
+                    if channel.topic not in channels:
+                        channels[channel.topic] = w.register_channel(
+                            channel.topic, channel.message_encoding,
+                            schemas[schema.name] if schema is not None else 0)
+                    w.add_message(channels[channel.topic], msg.log_time, msg.data,
+                                  msg.publish_time, msg.sequence)
+        w.finish()
+
+
+def test_both_layouts_in_one_file_are_both_read(tmp_path):
+    # finding R6-5: an /imu/raw part and an /imu/raw_block part were read from one channel only,
+    # half the samples silently gone ("dropped 0")
+    n = 4000
+    counter = np.arange(n, dtype=np.uint32)
+    dev = (np.arange(n) * 10_000 + 5).astype(np.uint64)
+    log = (T0 + np.arange(n) * 10_000_000).astype(np.uint64)
+    rng = np.random.default_rng(3)
+    raw = rng.integers(-500, 500, (n, 7)).astype(np.int16)
+
+    def part(name: str, rows: slice, layout: str, values: np.ndarray = raw) -> Path:
+        p = tmp_path / name
+        w = SessionWriter(p, SensorConfig(source="serial", rate_hz=RATE), layout=layout)
+        w.write_samples(values[rows], counter[rows], dev[rows], log[rows])
+        w.close()
+        return p
+
+    old, new = part("old.mcap", slice(0, 2000), "samples"), part("new.mcap", slice(2000, n),
+                                                                   "blocks")
+    half = tmp_path / "half.mcap"
+    merged([old, new], half)
+    s, warned = read_warned(half)
+    assert s.samples == n and np.array_equal(s.raw, raw) and np.array_equal(s.counter, counter)
+    assert s.dropped == 0 and not s.truncated and not s.restarts
+    assert any("both layouts' samples" in w and "/imu/raw 2,000" in w for w in warned)
+    # the same samples in both layouts: each read once
+    both = tmp_path / "both.mcap"
+    merged([part("all_s.mcap", slice(0, n), "samples"), part("all_b.mcap", slice(0, n),
+                                                             "blocks")], both)
+    s, warned = read_warned(both)
+    assert s.samples == n and np.array_equal(s.raw, raw)
+    assert any("4,000 samples are in both layouts (each read once)" in w for w in warned)
+    # two parts that disagree on a sample are refused in one line
+    other = raw.copy()
+    other[100, 0] += 1
+    clash = tmp_path / "clash.mcap"
+    merged([part("a.mcap", slice(0, n), "samples"), part("b.mcap", slice(0, n), "blocks",
+                                                          other)], clash)
+    proc = run_here("info", clash, check=False)
+    assert proc.returncode == 2 and "disagree" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    # an old and a new recording, each from counter 0 (the new one logged later): a restart
+    later = tmp_path / "later.mcap"
+    w = SessionWriter(later, SensorConfig(source="serial", rate_hz=RATE), layout="blocks")
+    w.write_samples(raw[:1000], counter[:1000], dev[:1000], log[:1000] + np.uint64(60 * 10**9))
+    w.close()
+    two = tmp_path / "two.mcap"
+    merged([part("first.mcap", slice(0, 2000), "samples"), later], two)
+    s, warned = read_warned(two)
+    assert s.samples == 3000 and s.restarts == [2000] and s.dropped == 0
+    data = load_imu(two)
+    assert data.t[2000] - data.t[1999] == pytest.approx(40.01, abs=1e-6)
+
+
+def test_a_lost_first_chunk_counts_its_own_dropouts(tmp_path):
+    # finding R6-8: the first block chunk lost in a recording with device dropouts: `dropped`
+    # left out the dropouts inside it (the sequence counts the samples written before the first
+    # sound one, the counter counts what the device took): now the writer's imucal.counter
+    # record gives the counter's start
+    n = 5000
+    keep = np.ones(n, bool)
+    keep[[50, 51, 52, 300]] = False  # 4 dropouts in the first chunk
+    keep[[3000, 3001]] = False  # 2 later
+    counter = np.arange(n, dtype=np.uint32)[keep]
+    dev = (np.arange(n) * 10_000 + 5).astype(np.uint64)[keep]
+    log = (T0 + np.arange(n) * 10_000_000).astype(np.uint64)[keep]
+    path = tmp_path / "d.mcap"
+    write(path, counter, dev, log, "blocks")
+    assert read_session(path).metadata["imucal.counter"]["first"] == "0"
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    first = chunks[0]
+    data = bytearray(path.read_bytes())
+    data[first.chunk_start_offset + first.chunk_length // 2] ^= 0x20
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    s, _ = read_warned(bad)
+    lost = len(counter) - s.samples
+    assert lost > 300 and s.dropped == 6 + lost  # every sample the device took, none written
+    assert s.lost_before == int(s.counter[0])
+    fixed = tmp_path / "fixed.mcap"
+    run_here("repair", bad, "-o", fixed)
+    c = read_session(fixed, warn=False)
+    assert c.dropped == s.dropped and c.lost_before == s.lost_before

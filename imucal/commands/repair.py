@@ -115,7 +115,8 @@ def refuse_what_repair_does_not_take(path: Path) -> None:
 
 def repair_metadata(session, name: str, ros_imu: bool = False) -> dict[str, dict[str, str]]:
     """The metadata records the repaired copy carries besides the configuration and truth: the
-    input's others (a flight log's ``imucal.import`` …) and, for a damaged or unfinished input,
+    input's others (a flight log's ``imucal.import`` …; the writer writes the copy's own
+    ``imucal.counter``) and, for a damaged or unfinished input,
     ``imucal.repair``: what was wrong and how many samples are missing, so the complete copy
     still counts them as dropped (the ones before the first and after the last sample, which
     its counter cannot show) — docs/session-format.md. With ``ros_imu`` the copy writes
@@ -126,7 +127,7 @@ def repair_metadata(session, name: str, ros_imu: bool = False) -> dict[str, dict
     from imucal.session.reader import truncation_reason
 
     out = {k: v for k, v in session.metadata.items()
-           if k not in (ss.CONFIG_METADATA, ss.TRUTH_METADATA)}
+           if k not in (ss.CONFIG_METADATA, ss.TRUTH_METADATA, ss.COUNTER_METADATA)}
     if session.truncated:
         out[ss.REPAIR_METADATA] = {
             "file": name, "problem": truncation_reason(session),

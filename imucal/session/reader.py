@@ -2317,8 +2317,10 @@ def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]],
     """Samples missing before the first sample read and after the last: the device counter
     cannot show them (it only jumps between samples), so they come from the damage itself —
     the sequence number of the first sound record (imucal's writer numbers a channel's
-    messages from 0) and the summary's message count beyond the last one, when the summary is
-    sound — and from a repaired file's ``imucal.repair`` record (what its repair left out)."""
+    messages from 0), or the first sample's ``counter`` less the first one written
+    (:func:`_counted_before`) when that is more, and the summary's message count beyond the
+    last one, when the summary is sound — and from a repaired file's ``imucal.repair`` record
+    (what its repair left out)."""
     before = after = 0
     rep = metadata.get(ss.REPAIR_METADATA, {})
     try:
@@ -2335,10 +2337,25 @@ def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]],
     first, last = sink.first_seq, sink.last_seq
     if last - first + 1 < sink.n or (count is not None and last >= count):
         return before, after  # sequence numbers that do not count the messages: not used
-    before += first
+    before += max(first, _counted_before(metadata, counter))
     if count is not None:
         after += count - 1 - last
     return before, after
+
+
+def _counted_before(metadata: dict[str, dict[str, str]], counter: np.ndarray) -> int:
+    """The samples the device counted before the first one read: its counter less the first
+    sample's the writer recorded (``imucal.counter``; 0 without the record, or a counter that
+    does not go forward from it — a restart in between). With a lost first chunk this counts
+    the device's own dropouts inside it, which the message sequence leaves out (R6-8)."""
+    try:
+        first = int(metadata.get(ss.COUNTER_METADATA, {}).get("first", ""))
+    except ValueError:
+        return 0
+    if not len(counter):
+        return 0
+    step = (int(counter[0]) - first) % (1 << 32)
+    return step if step < (1 << 31) else 0
 
 
 def read_session_reference(path: str | Path) -> dict[str, np.ndarray]:

@@ -172,6 +172,9 @@ TRUTH_METADATA = "imucal.truth"
 """Metadata record with the simulator's true errors and noise parameters (JSON values)."""
 REPAIR_METADATA = "imucal.repair"
 """Metadata record `imucal repair` adds: what the input lost (docs/session-format.md)."""
+COUNTER_METADATA = "imucal.counter"
+"""Metadata record the writer adds before its first chunk: ``first``, the device counter of
+the first sample (what a lost first chunk held, dropouts included: docs/session-format.md)."""
 
 MESSAGE_HEADER = [
     ("opcode", "u1"),

@@ -163,6 +163,7 @@ class SessionWriter:
         """Running CRC-32 of the summary section while it is written."""
         self._chunk_indexes: list[bytes] = []
         self._metadata_index: list[bytes] = []
+        self._first_counter_written = False
         self._counts: dict[int, int] = {}
         self._samples_written: dict[int, int] = {}
         """Samples written per block channel: a block message's sequence number is its first
@@ -220,6 +221,10 @@ class SessionWriter:
     ) -> None:
         """Append samples: ``raw`` N×7 int16 (accel xyz, temperature, gyro xyz counts),
         device ``counter`` (uint32), device time (µs), host log time (ns since the epoch)."""
+        if not self._first_counter_written and len(counter):
+            # before the first chunk: what a lost first chunk held (docs/session-format.md)
+            self._write_metadata(ss.COUNTER_METADATA, {"first": str(int(counter[0]))})
+            self._first_counter_written = True
         for s in self._pieces(SAMPLE_CHANNEL, len(raw)):
             if self.blocks:
                 self._queue(SAMPLE_CHANNEL, _rows(_SAMPLE_COLUMNS, s, device_time_us=device_time_us,
