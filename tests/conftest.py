@@ -223,21 +223,24 @@ def yaw_drift_deg(q: np.ndarray, q_true: np.ndarray) -> float:
 def writer_before_checksums():
     """imucal's session writer as it was before the metadata checksums and the data-section CRC
     (finding T15): no ``metadata_crc32`` key, no ``metadata-crc32`` in the header, a data-end
-    CRC of 0. Its sessions are what older imucal wrote: through it the sample logs' README
+    CRC of 0 (and no ``imucal.counter`` record, which came later still). Its sessions are what older imucal wrote: through it the sample logs' README
     commands give, byte for byte, the sample logs shipped before (checked when they were
     regenerated), so the reader's handling of such sessions stays tested."""
     from imucal.session import integrity
     from imucal.session import records as mr
 
-    saved = integrity.seal, mr.header, mr.data_end
+    from imucal.session.writer import SessionWriter
+
+    saved = integrity.seal, mr.header, mr.data_end, SessionWriter._write_first_counter
     header, data_end = mr.header, mr.data_end
     integrity.seal = lambda name, values: dict(values)
     mr.header = lambda profile, library: header(profile, library.split(";")[0])
     mr.data_end = lambda crc=0: data_end(0)
+    SessionWriter._write_first_counter = lambda self, counter: None  # no imucal.counter yet
     try:
         yield
     finally:
-        integrity.seal, mr.header, mr.data_end = saved
+        (integrity.seal, mr.header, mr.data_end, SessionWriter._write_first_counter) = saved
 
 
 @pytest.fixture(scope="session")

@@ -97,7 +97,7 @@ def test_every_metadata_record_carries_its_own_checksum_and_reads_without_it(wri
 
     with open(p, "rb") as f:
         meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
-    assert set(meta) == {ss.CONFIG_METADATA, ss.TRUTH_METADATA}
+    assert set(meta) == {ss.CONFIG_METADATA, ss.TRUTH_METADATA, ss.COUNTER_METADATA}
     for name, values in meta.items():
         assert list(values)[-1] == integrity.METADATA_CRC_KEY
         plain = {k: v for k, v in values.items() if k != integrity.METADATA_CRC_KEY}
@@ -112,7 +112,7 @@ def test_every_metadata_record_carries_its_own_checksum_and_reads_without_it(wri
                                   "multi_position.mcap"])
 def test_sessions_written_before_the_checksums_read_as_the_sample_logs_do(name, old_sample_log):
     """The sample logs carry the checksums; the same sessions as older imucal wrote them (no
-    checksums, data-end CRC 0) read complete, with the same samples, truth and metadata."""
+    checksums, data-end CRC 0, no imucal.counter record) read complete, with the same samples, truth and metadata."""
     new, old = (SAMPLES / name).read_bytes(), old_sample_log(name).read_bytes()
     assert _data_end(new)[1] == zlib.crc32(new[: _data_end(new)[0]])
     assert _data_end(old)[1] == 0 and integrity.METADATA_CRC_KEY.encode() not in old
@@ -121,6 +121,8 @@ def test_sessions_written_before_the_checksums_read_as_the_sample_logs_do(name, 
     assert not a.truncated and not b.truncated and a.samples > 1000
     assert np.array_equal(a.raw, b.raw) and np.array_equal(a.truth.q, b.truth.q)
     assert a.config == b.config and a.truth_params == b.truth_params
+    # older imucal wrote no imucal.counter record (the first sample's counter) either
+    assert a.metadata.pop(ss.COUNTER_METADATA) == {"first": str(int(a.counter[0]))}
     assert a.metadata == b.metadata and a.poses == b.poses
 
 
@@ -426,4 +428,4 @@ def test_a_capture_closed_cleanly_carries_the_data_section_crc(tmp_path):
     assert crc != 0 and crc == zlib.crc32(data[:at])
     s = read_session(out, check_blocks=True)
     assert not s.truncated and s.samples == 200
-    assert [m for m in _bodies(data)] == [ss.CONFIG_METADATA]
+    assert [m for m in _bodies(data)] == [ss.CONFIG_METADATA, ss.COUNTER_METADATA]

@@ -222,8 +222,7 @@ class SessionWriter:
         """Append samples: ``raw`` N×7 int16 (accel xyz, temperature, gyro xyz counts),
         device ``counter`` (uint32), device time (µs), host log time (ns since the epoch)."""
         if not self._first_counter_written and len(counter):
-            # before the first chunk: what a lost first chunk held (docs/session-format.md)
-            self._write_metadata(ss.COUNTER_METADATA, {"first": str(int(counter[0]))})
+            self._write_first_counter(int(counter[0]))
             self._first_counter_written = True
         for s in self._pieces(SAMPLE_CHANNEL, len(raw)):
             if self.blocks:
@@ -292,6 +291,11 @@ class SessionWriter:
         self._pending_poses.append(head + data)
         self._pose_times.append(int(log_time_ns))
         self._counts[POSE_CHANNEL] = seq + 1
+
+    def _write_first_counter(self, counter: int) -> None:
+        """The ``imucal.counter`` record, before the first chunk: the first sample's device
+        counter, what tells a lost first chunk's dropouts (docs/session-format.md)."""
+        self._write_metadata(ss.COUNTER_METADATA, {"first": str(counter)})
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
         """Write a metadata record (string → string), e.g. where imported samples came from."""
