@@ -223,12 +223,12 @@ def yaw_drift_deg(q: np.ndarray, q_true: np.ndarray) -> float:
 def writer_before_checksums():
     """imucal's session writer as it was before the metadata checksums and the data-section CRC
     (finding T15): no ``metadata_crc32`` key, no ``metadata-crc32`` in the header, a data-end
-    CRC of 0 (and no ``imucal.counter`` record, which came later still). Its sessions are what older imucal wrote: through it the sample logs' README
-    commands give, byte for byte, the sample logs shipped before (checked when they were
-    regenerated), so the reader's handling of such sessions stays tested."""
+    CRC of 0 (and no ``imucal.counter`` record, which came later still). Its sessions are what
+    older imucal wrote: through it the sample logs' README commands give, byte for byte, the
+    sample logs shipped before (checked when they were regenerated), so the reader's handling
+    of such sessions stays tested."""
     from imucal.session import integrity
     from imucal.session import records as mr
-
     from imucal.session.writer import SessionWriter
 
     saved = integrity.seal, mr.header, mr.data_end, SessionWriter._write_first_counter

@@ -112,7 +112,8 @@ def test_every_metadata_record_carries_its_own_checksum_and_reads_without_it(wri
                                   "multi_position.mcap"])
 def test_sessions_written_before_the_checksums_read_as_the_sample_logs_do(name, old_sample_log):
     """The sample logs carry the checksums; the same sessions as older imucal wrote them (no
-    checksums, data-end CRC 0, no imucal.counter record) read complete, with the same samples, truth and metadata."""
+    checksums, data-end CRC 0, no imucal.counter record) read complete, with the same samples,
+    truth and metadata."""
     new, old = (SAMPLES / name).read_bytes(), old_sample_log(name).read_bytes()
     assert _data_end(new)[1] == zlib.crc32(new[: _data_end(new)[0]])
     assert _data_end(old)[1] == 0 and integrity.METADATA_CRC_KEY.encode() not in old
