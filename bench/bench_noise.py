@@ -176,7 +176,7 @@ def gauss_markov(seeds: int, duration_s: float = 120.0, rate: float = 1000.0) ->
           f"{white:.3g} + a Gauss–Markov bias (|N/truth − 1| worst / median; without: the "
           "power laws alone)")
     print(f"{'τc s, σ':14s} {'N without':>16s} {'N with':>16s} {'σ/true':>11s} "
-          f"{'τc/true':>11s} {'found':>7s}")
+          f"{'τc/true':>11s} {'found':>7s} {'σ cov':>6s} {'τc cov':>6s}  (of the 68 % intervals)")
     n = int(duration_s * rate)
 
     def worst_median(x: list[float]) -> str:
@@ -190,7 +190,7 @@ def gauss_markov(seeds: int, duration_s: float = 120.0, rate: float = 1000.0) ->
         without: list[float] = []
         sig: list[float] = []
         tc: list[float] = []
-        found = 0
+        found = cov_s = cov_t = 0
         for seed in range(seeds):
             rng = np.random.default_rng([seed, int(corr * 1000)])
             y = rng.standard_normal((n, 3)) * white_sigma(white, rate)
@@ -208,9 +208,12 @@ def gauss_markov(seeds: int, duration_s: float = 120.0, rate: float = 1000.0) ->
                         found += 1
                         sig.append(g.value / sigma)
                         tc.append(g.correlation_time_s / corr)
+                        cov_s += g.ci is not None and g.ci[0] <= sigma <= g.ci[1]
+                        ci_t = g.correlation_time_ci
+                        cov_t += ci_t is not None and ci_t[0] <= corr <= ci_t[1]
         print(f"{f'{corr:g}, {sigma:.0e}':14s} {worst_median(without):>16s} "
               f"{worst_median(with_):>16s} {span(sig):>11s} {span(tc):>11s} "
-              f"{found:3d}/{3 * seeds}")
+              f"{found:3d}/{3 * seeds} {cov_s / max(found, 1):6.0%} {cov_t / max(found, 1):6.0%}")
     false = 0
     for seed in range(seeds):
         y = white_rw(np.random.default_rng([seed, 7]), n, rate, white, 2e-5)

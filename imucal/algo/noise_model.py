@@ -574,17 +574,27 @@ def _hump_doubt(grid: np.ndarray, theta: np.ndarray, corr_s: float | None,
 
 def _hump_term(fit: _Candidate, var_q: float, z: float, kappa: float, grid: np.ndarray,
                candidate: Callable[..., _Candidate]) -> NoiseTerm:
-    """The Gauss–Markov term of the chosen model: σ = √(q_c·T_c/2) with its interval from
-    q_c's variance at the fitted T_c, and T_c's interval from the profile."""
+    """The Gauss–Markov term of the chosen model: σ = √(q_c·T_c/2), T_c's interval from the
+    profile, and σ's interval from q_c's variance at the fitted T_c widened (in quadrature) by
+    how far σ moves when the model is refitted at either end of T_c's interval (q_c and T_c
+    trade against each other along the hump's tail, q_c·T_c² its white level)."""
     corr_s = fit.corr_s
     assert corr_s is not None
     q = float(fit.theta[_G])
+    sigma = math.sqrt(q * corr_s / 2)
+    corr_ci = _profile_interval(fit, z, kappa, candidate)
     ci = None
     if np.isfinite(var_q):
         s = math.sqrt(var_q)
-        ci = (math.sqrt(max(q - z * s, 0.0) * corr_s / 2), math.sqrt((q + z * s) * corr_s / 2))
-    return NoiseTerm(math.sqrt(q * corr_s / 2), _dominant(grid, fit.theta, _G, corr_s), ci,
-                     None, "fitted", corr_s, _profile_interval(fit, z, kappa, candidate))
+        lo = sigma - math.sqrt(max(q - z * s, 0.0) * corr_s / 2)
+        hi = math.sqrt((q + z * s) * corr_s / 2) - sigma
+        if corr_ci is not None:
+            ends = [math.sqrt(candidate(fit.mask, c).theta[_G] * c / 2) for c in corr_ci]
+            lo = math.hypot(lo, max(0.0, sigma - min(ends)))
+            hi = math.hypot(hi, max(0.0, max(ends) - sigma))
+        ci = (max(sigma - lo, 0.0), sigma + hi)
+    return NoiseTerm(sigma, _dominant(grid, fit.theta, _G, corr_s), ci, None, "fitted", corr_s,
+                     corr_ci)
 
 
 def _profile_interval(fit: _Candidate, z: float, kappa: float,
