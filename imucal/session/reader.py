@@ -372,7 +372,6 @@ class _Reader:
         """Their compression (one for all)."""
         self.walk_stopped = False
         """The last :meth:`walk` stopped where it was asked to."""
-        self.chunk_indexes_taken = 0
         self.fast = False
         """The chunks are read as the verified summary lists them (:meth:`indexed_tail`), not
         found by walking the file: any record not as listed raises :class:`_NotFast`."""
@@ -578,11 +577,13 @@ class _Reader:
                 body = pos + _HEAD
                 if body + length > footer_pos:
                     raise mr.Truncated(pos)
+                if verified and op == mr.OP_CHUNK_INDEX:  # imucal's: a run of them at once
+                    taken = self.chunk_indexes(summary, pos, footer_pos, start, chunks)
+                    if taken:
+                        pos += taken
+                        continue
                 pos = body + length
-                if verified and op == mr.OP_CHUNK_INDEX and self.chunk_indexes(
-                        summary, body - _HEAD, footer_pos, start, chunks):
-                    pos = body - _HEAD + self.chunk_indexes_taken
-                elif verified and op == mr.OP_SCHEMA:
+                if verified and op == mr.OP_SCHEMA:
                     self.on_schema(summary.read(body, length))
                 elif verified and op == mr.OP_CHANNEL:
                     self.summary_channels.append(summary.read(body, length))
@@ -614,16 +615,15 @@ class _Reader:
         return start, chunks
 
     def chunk_indexes(self, summary: mr.BytesSource, at: int, end: int, summary_start: int,
-                      chunks: list[tuple[int, int]]) -> bool:
+                      chunks: list[tuple[int, int]]) -> int:
         """Take the run of a verified summary's chunk index records from ``at`` that share
         imucal's layout at once (:func:`block_chunks.parse_chunk_indexes`), as the loop of
-        :meth:`read_summary` takes each (the same chunks, sizes and channels);
-        :attr:`chunk_indexes_taken` is their bytes. False (nothing taken) when the record at
-        ``at`` is not of that layout."""
+        :meth:`read_summary` takes each (the same chunks, sizes and channels); returns the
+        bytes they take, 0 (nothing taken) when the record at ``at`` is not of that layout."""
         got = bc.parse_chunk_indexes(summary.data, at - summary.base, end - summary.base)
         if got is None:
-            return False
-        rows, comp, self.chunk_indexes_taken = got
+            return 0
+        rows, comp, taken = got
         off, ln = rows["offset"], rows["length"]
         rows = rows[(off > len(mr.MAGIC)) & (ln <= summary_start) & (off <= summary_start - ln)]
         offs, lns, cids = rows["offset"].tolist(), rows["length"].tolist(), rows["cid"].tolist()
@@ -639,7 +639,7 @@ class _Reader:
             else:
                 self.index_table.append(rows)
                 self.index_compression = comp
-        return True
+        return taken
 
     # ------------------------------------------------------------------ 3: records
     def on_metadata(self, body: int, length: int) -> None:
