@@ -177,6 +177,27 @@ def test_simulated_dropouts_cost_the_smoother_little(tmp_path, seed):
     assert np.degrees(err).max() < 0.1
 
 
+def test_many_dropouts_after_a_still_start_learn_the_bias_and_its_sigma(tmp_path):
+    """Findings R6-4, the simulator's own dropouts: ``--gaps 60`` on a 60 s uncalibrated
+    flight (seed 3), its first piece shorter than its still start: the first rest's bias is
+    removed, and the smoother started from it within the prior's ±0.5 deg/s, which pieces
+    too short to learn anything carried to the end (18.48/−8.60/5.99 ± 0.43 deg/s, the board's
+    18.25/−8.63/5.94). Now from the rest's own σ: within 0.05 deg/s and 5σ of the truth, the
+    σ under 0.1 deg/s."""
+    import imucal
+
+    path = tmp_path / "g60.mcap"
+    simulate(SimSettings(scenario="flight", seed=3, duration_s=60.0, gaps=60)).write(path)
+    data = imucal.load(path)
+    assert data.truth_params is not None
+    r = fuse(data, fuse_settings("smoother"))
+    assert r.bias is not None and r.bias_sigma is not None
+    err = np.abs(r.bias[-1] - np.asarray(data.truth_params["gyro_bias"]))
+    assert np.degrees(err).max() < 0.05, np.degrees(err)
+    assert np.all(err < 5 * r.bias_sigma[-1]), (err, r.bias_sigma[-1])
+    assert np.degrees(r.bias_sigma[-1]).max() < 0.1, np.degrees(r.bias_sigma[-1])
+
+
 def test_carried_sigma_grows_by_the_random_walk():
     walk = bias_random_walk_rad_s(0.1, 100.0)
     assert walk == pytest.approx(math.radians(0.1) / 10.0)

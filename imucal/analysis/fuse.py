@@ -32,6 +32,7 @@ from imucal.algo.attitude.gaps import (
 from imucal.algo.attitude.gyro_integration import euler_kinematics, strapdown
 from imucal.algo.attitude.gyro_scale import accelerometer_shows_rotation
 from imucal.algo.attitude.offline_bias import (
+    alignment_sigma,
     first_rest,
     initial_bias,
     rest_from_steady,
@@ -545,8 +546,17 @@ def _smoothed(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float, temp: np.n
             and still_start(g[pieces[0]], a[pieces[0]], fs, 1.0) is None):
         # the recording starts still but its first piece is too short to (a dropout every
         # second): no piece would learn the bias, each starting from the prior (0 ± 0.5
-        # deg/s against 18 on simulated flight seed 3), so the first rest's is removed
+        # deg/s against 18 on simulated flight seed 3), so the first rest's is removed, and
+        # the first piece starts from it known to that rest's σ, not from the prior's (which
+        # pieces too short to learn anything carried to the end: ± 0.43 deg/s where the
+        # gap-free run has ± 0.02–0.04, findings R6-4)
         b_rest = b_first
+        found = first_rest(g, a, t, fs, search_s=math.inf, strict=True)
+        if found is not None:
+            sig = float(alignment_sigma(g[found[0]:found[1]], fs).max())
+            settings = replace(settings, bias=replace(
+                settings.bias, bias_sigma_init_dps=min(settings.bias.bias_sigma_init_dps,
+                                                       math.degrees(sig))))
     g_in = g if b_rest is None else g - b_rest
     pieces = _turn_merged_pieces(pieces, g_in, a, t, settings.tau_s,
                                  settings.bias.gravity_mps2, settings.bias,
