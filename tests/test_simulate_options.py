@@ -94,3 +94,19 @@ def test_gaps_that_merged_are_said_and_counted_as_info_counts_them(tmp_path):
     proc = run_here("simulate", "static", "-o", spread, "--duration", "60", "--gaps", "3")
     assert json.loads(run_here("info", spread, "--json").stdout)["gap_count"] == 3
     assert "warning" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("--gyro-gm", "-0.1", "1"), "--gyro-gm -0.1 1: the gyro Gauss–Markov bias needs σ ≥ 0 "
+     "deg/s and, when σ > 0, a correlation time > 0 s (got σ -0.1 deg/s, τc 1 s)"),
+    (("--accel-gm", "2", "0"), "--accel-gm 2 0: the accel Gauss–Markov bias needs σ ≥ 0 mg "
+     "and, when σ > 0, a correlation time > 0 s (got σ 2 mg, τc 0 s)"),
+    (("--accel-gm", "-0.35", "5"), "(got σ -0.35 mg, τc 5 s)"),
+])
+def test_a_gauss_markov_sigma_is_echoed_as_given_with_its_unit(tmp_path, args, needle):
+    """Session 7 T7-7: σ given in deg/s (mg) was echoed in rad/s (m/s²), without a unit:
+    "(got σ -0.00174533, τc 1 s)"."""
+    out = tmp_path / "x.mcap"
+    proc = run_here("simulate", "static", "-o", out, "--duration", "1", *args, check=False)
+    assert_one_line_error(proc, needle)
+    assert not out.exists()

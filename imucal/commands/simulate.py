@@ -114,10 +114,17 @@ def simulate_cmd(
     from imucal.sim.sensor_model import DEFAULT_NOISE
 
     noise = DEFAULT_NOISE
-    if gyro_gm is not None:
-        noise = replace(noise, gyro_gm_sigma=math.radians(gyro_gm[0]), gyro_gm_tau_s=gyro_gm[1])
-    if accel_gm is not None:
-        noise = replace(noise, accel_gm_sigma=accel_gm[0] * 1e-3 * G0, accel_gm_tau_s=accel_gm[1])
+    from imucal.errors import ImucalError
+
+    for opt, given, to_si, field in (("--gyro-gm", gyro_gm, math.radians, "gyro"),
+                                     ("--accel-gm", accel_gm, lambda mg: mg * 1e-3 * G0, "accel")):
+        if given is None:
+            continue
+        try:  # the library's message gives σ in the unit the option takes; the option names it
+            noise = replace(noise, **{f"{field}_gm_sigma": to_si(given[0]),
+                                      f"{field}_gm_tau_s": given[1]})
+        except ImucalError as e:
+            raise ImucalError(f"{opt} {given[0]:g} {given[1]:g}: {e}") from None
 
     settings = SimSettings(
         scenario=scenario_name, seed=seed, rate_hz=rate, duration_s=duration, poses=poses,

@@ -37,6 +37,11 @@ class ErrorTolerances:
 DATASHEET_TOLERANCES = ErrorTolerances()
 
 
+GM_SIGMA_UNITS = {"accel": ("mg", 1e3 / G0), "gyro": ("deg/s", 180.0 / math.pi)}
+"""The unit a Gauss–Markov σ is given and worded in (simulate --accel-gm/--gyro-gm) and its
+value per SI unit (m/s², rad/s)."""
+
+
 @dataclass(frozen=True)
 class NoiseSettings:
     """Noise parameters in continuous-time units (Kalibr's convention)."""
@@ -64,8 +69,10 @@ class NoiseSettings:
             sigma, tau = getattr(self, f"{name}_gm_sigma"), getattr(self, f"{name}_gm_tau_s")
             if not (math.isfinite(sigma) and sigma >= 0 and math.isfinite(tau) and tau >= 0) \
                     or (sigma > 0 and tau <= 0):
-                raise ImucalError(f"the {name} Gauss–Markov bias needs σ ≥ 0 and, when σ > 0, "
-                                  f"a correlation time > 0 s (got σ {sigma:g}, τc {tau:g} s)")
+                unit, per_si = GM_SIGMA_UNITS[name]
+                raise ImucalError(f"the {name} Gauss–Markov bias needs σ ≥ 0 {unit} and, when "
+                                  f"σ > 0, a correlation time > 0 s (got σ {sigma * per_si:g} "
+                                  f"{unit}, τc {tau:g} s)")
 
     def as_truth(self) -> dict:
         """The settings for a session's truth: the Gauss–Markov fields only when that bias is
