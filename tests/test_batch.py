@@ -576,3 +576,57 @@ def test_a_report_summary_leaves_terms_its_accelerometer_model_did_not_estimate_
     assert all(k in got["9"] for k in scale + angles)
     assert all(abs(got["9"][k]) > 0 for k in angles)  # estimated: not the default 0
     assert all(f"calibration.accel_bias.{a}" in got[m] for m in got for a in "xyz")
+
+
+def _calib_rows(values: list[float], sigma: float | None = None) -> list[dict]:
+    rows = _bias_rows(values)
+    for r in rows:
+        r["accel"]["bias_sigma"] = None if sigma is None else [sigma] * 3
+    return rows
+
+
+def test_boards_agreeing_to_rounding_are_not_a_spread():
+    """Session 7 T7-6: a recording batched as a session and as its CSV (two boards whose values
+    differ by 1e-12 — a CSV round trip) and one other board: the MAD was ~1e-12 and the third
+    board's robust z +8.8e9. Below 1e-6 of the values the boards agree exactly, the MAD counts
+    as 0, and the score is the mean-absolute-deviation fallback, by hand."""
+    from imucal.batch.summary import format_z, robust_score, summarise
+
+    x = np.array([-0.49796411969218707, -0.4979641196959368, -0.4489882890137798])
+    med, mad, scale, z, source = robust_score(x)
+    assert 0 < mad < 1e-11  # the finding's MAD
+    mean_ad = float(np.mean(np.abs(x - med)))
+    assert source == "mean_ad" and scale == pytest.approx(1.253314 * mean_ad)
+    assert abs(z[2]) == pytest.approx(3 / 1.253314, rel=1e-6)  # 2.39: not an outlier
+    assert summarise("calibrate", _bias_rows(list(x)))["outliers"] == []
+    # five boards equal to the last digits and one 0.1 off: flagged, z 0.1/(1.253314·0.1/6)
+    vals = [0.5 + k * 1e-13 for k in range(5)] + [0.6]
+    (o,) = [o for o in summarise("calibrate", _bias_rows(vals))["outliers"]
+            if o["parameter"] == "accel_bias_x"]
+    assert o["board"] == "b5" and o["z_from"] == "mean_ad"
+    assert o["robust_z"] == pytest.approx(6 / 1.253314, rel=1e-6)
+    assert format_z(o["robust_z"], o["z_from"]).startswith("+4.8 ")
+    assert "agree exactly" in format_z(o["robust_z"], o["z_from"])
+
+
+def test_the_spread_floor_is_the_parameters_own_sigma():
+    """Boards whose biases spread 1e-7 m/s² while each is known to 1σ = 0.01 m/s²: a board
+    0.03 off is 3σ (no outlier; the MAD alone made it z ≈ 2e5), one 0.05 off 5σ (flagged, its
+    z in units of the 1σ)."""
+    from imucal.batch.summary import format_z, summarise
+
+    base = [0.05, 0.0500001, 0.0499999, 0.05]
+    doc = summarise("calibrate", _calib_rows(base + [0.08], sigma=0.01))
+    assert [o for o in doc["outliers"] if o["parameter"] == "accel_bias_x"] == []
+    st = doc["statistics"]["accel_bias_x"]
+    assert st["z_from"] == "sigma" and st["z_scale"] == pytest.approx(0.01)
+    (o,) = [o for o in summarise("calibrate", _calib_rows(base + [0.1], sigma=0.01))["outliers"]
+            if o["parameter"] == "accel_bias_x"]
+    assert o["z_from"] == "sigma" and o["robust_z"] == pytest.approx(5.0)
+    assert "1σ" in format_z(o["robust_z"], o["z_from"])
+    # a spread wider than the 1σ is measured by the MAD, as before
+    rng = np.random.default_rng(5)
+    wide = list(rng.normal(0.05, 0.02, 9)) + [0.3]
+    doc = summarise("calibrate", _calib_rows(wide, sigma=0.001))
+    assert doc["statistics"]["accel_bias_x"]["z_from"] == "mad"
+    assert [o["board"] for o in doc["outliers"] if o["parameter"] == "accel_bias_x"] == ["b9"]

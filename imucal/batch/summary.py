@@ -8,6 +8,11 @@ outliers themselves, as a mean and standard deviation would be. When at least ha
 share one value the MAD is 0; then the score is Iglewicz & Hoaglin's fallback
 ``(x − median)/(1.253314·MeanAD)`` (MeanAD: the mean absolute deviation from the median), and when
 that is 0 too (every board the same) there is no score and no outlier (docs/batch.md).
+
+The spread has a floor: the parameter's own 1σ where the command gives one (a calibration's
+``bias_sigma``; the boards' median of it), else :data:`AGREE_REL` of the values' size — a MAD
+below that is the boards agreeing to the last digits (copies of one recording, a CSV round trip)
+and counts as 0, so a distance is never measured in units of rounding noise (session 7, T7-6).
 """
 
 from __future__ import annotations
@@ -144,22 +149,63 @@ MEAN_AD_SCALE = 1.253314
 distribution is σ/1.253314 (√(2/π) σ)."""
 
 
-def robust_z(values: np.ndarray) -> tuple[float, float, float | None, np.ndarray | None]:
-    """(median, MAD, scale, modified z-scores) of ``values``: z = (x − median)/scale with scale
-    MAD/0.6745, or — when the MAD is 0 (half the values or more are one value) — 1.253314 times
-    the mean absolute deviation from the median (Iglewicz & Hoaglin); when that is 0 too (every
-    value the same) scale and z are None: there is no spread to measure a distance in."""
+AGREE_REL = 1e-6
+"""Boards whose values spread less than this fraction of their size (the median |x|) agree
+exactly: the differences are rounding (a session and its CSV export, float sums), not boards."""
+
+SIGMA_PATHS: dict[str, list[tuple[str, tuple]]] = {
+    "calibrate": [*_axes("accel_bias", ("accel", "bias_sigma")),
+                  *_axes("accel_scale", ("accel", "scale_sigma")),
+                  *_axes("gyro_bias", ("gyro", "bias_sigma"))],
+    "fuse": _axes("gyro_bias_estimate", ("gyro_bias", "final_sigma")),
+}
+"""Per command: parameter → where its 1σ sits in the command's JSON (same units), when it has
+one: the floor of that parameter's spread across boards."""
+
+
+def robust_score(values: np.ndarray, sigma: float | None = None
+                 ) -> tuple[float, float, float | None, np.ndarray | None, str | None]:
+    """(median, MAD, scale, modified z-scores, source of the scale) of ``values``: z =
+    (x − median)/scale with scale MAD/0.6745 (``"mad"``) — unless that is below the floor:
+    ``sigma`` (the parameter's own 1σ; ``"sigma"``) when given, else :data:`AGREE_REL` of the
+    values' size, under which the boards agree exactly and the MAD counts as 0. A MAD of 0
+    falls back to 1.253314 times the mean absolute deviation from the median (``"mean_ad"``,
+    Iglewicz & Hoaglin); when that is 0 (or below the floor) too, every value is the same and
+    scale, z and source are None: there is no spread to measure a distance in."""
     med = float(np.median(values))
     dev = values - med
     mad = float(np.median(np.abs(dev)))
-    if mad > 0:
-        scale = mad / MAD_SCALE
+    sig = sigma if sigma is not None and math.isfinite(sigma) and sigma > 0 else 0.0
+    agree = AGREE_REL * float(np.median(np.abs(values)))
+    if mad / MAD_SCALE > max(sig, agree):
+        scale, source = mad / MAD_SCALE, "mad"
+    elif sig > agree:
+        scale, source = sig, "sigma"
     else:
-        mean_ad = float(np.mean(np.abs(dev)))
-        if not mean_ad > 0:
-            return med, mad, None, None
-        scale = MEAN_AD_SCALE * mean_ad
-    return med, mad, scale, dev / scale
+        mean_ad = MEAN_AD_SCALE * float(np.mean(np.abs(dev)))
+        if not mean_ad > agree:
+            return med, mad, None, None, None
+        scale, source = mean_ad, "mean_ad"
+    return med, mad, scale, dev / scale, source
+
+
+def robust_z(values: np.ndarray, sigma: float | None = None
+             ) -> tuple[float, float, float | None, np.ndarray | None]:
+    """(median, MAD, scale, modified z-scores) of ``values`` (:func:`robust_score` without the
+    scale's source)."""
+    return robust_score(values, sigma)[:4]
+
+
+def sigmas(command: str, row: dict[str, Any]) -> dict[str, float]:
+    """The 1σ of one file's key numbers where its JSON gives one (:data:`SIGMA_PATHS`)."""
+    if not row.get("ok"):
+        return {}
+    out = {}
+    for name, path in SIGMA_PATHS.get(command, []):
+        v = _get(row, path)
+        if v is not None and v > 0:
+            out[name] = v
+    return out
 
 
 def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -167,6 +213,8 @@ def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
     ``outliers`` (board, parameter, value, median, MAD, robust_z) and ``parameters`` (name →
     unit) for a batch's rows."""
     values = {r["file"]: key_numbers(command, r) for r in rows}
+    errors = {r["file"]: sigmas(command, r) for r in rows}
+    own_sigma: dict[str, dict[str, float]] = {}  # board → parameter → its 1σ (not in the JSON)
     boards: dict[str, dict[str, Any]] = {}
     for r in rows:
         b = r["batch"]["board"]
@@ -181,6 +229,11 @@ def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
             for k, v in values[f].items():
                 per.setdefault(k, []).append(v)
         entry["values"] = {k: float(np.median(v)) for k, v in per.items()}
+        per_sigma: dict[str, list[float]] = {}
+        for f in entry["files"]:
+            for k, v in errors[f].items():
+                per_sigma.setdefault(k, []).append(v)
+        own_sigma[entry["board"]] = {k: float(np.median(v)) for k, v in per_sigma.items()}
     names = sorted({k for b in boards.values() for k in b["values"]},
                    key=lambda k: _order(command, k))
     outliers = []
@@ -190,9 +243,10 @@ def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
         if len(have) < MIN_BOARDS:
             continue
         x = np.array([v for _, v in have])
-        med, mad, scale, z = robust_z(x)
+        own = [own_sigma[b][name] for b, _ in have if name in own_sigma[b]]
+        med, mad, scale, z, source = robust_score(x, float(np.median(own)) if own else None)
         stats[name] = {"median": med, "mad": mad, "boards": len(have), "z_scale": scale,
-                       "z_from": None if scale is None else "mad" if mad > 0 else "mean_ad"}
+                       "z_from": source}
         if z is None:
             continue  # every board the same value: no score, no outlier
         for (board, v), zi in zip(have, z, strict=True):
@@ -205,13 +259,25 @@ def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
             "parameters": {n: UNITS.get(n.rsplit("_", 1)[0] if n[-2:] in ("_x", "_y", "_z")
                                         else n, "") for n in names},
             "outlier_rule": f"|0.6745·(x − median)/MAD| > {OUTLIER_Z} across ≥ {MIN_BOARDS} "
-                            "boards (each board: the median of its sessions; MAD 0: "
-                            "(x − median)/(1.253314·MeanAD); all equal: no outlier)"}
+                            "boards (each board: the median of its sessions; MAD below the "
+                            "parameter's 1σ: (x − median)/1σ; MAD 0 or below "
+                            f"{AGREE_REL:g} of the values: (x − median)/(1.253314·MeanAD); "
+                            "all equal: no outlier)"}
 
 
-def format_z(z: float | None) -> str:
-    """A robust z as the console and HTML summaries print it (``+5.2``; "—" for none)."""
-    return "—" if z is None or not math.isfinite(z) else f"{z:+.1f}"
+def format_z(z: float | None, z_from: str | None = None) -> str:
+    """A robust z as the console and HTML summaries print it (``+5.2``; "—" for none), with
+    what it is measured in when that is not the MAD (``z_from``): the parameter's own 1σ, or —
+    half the boards or more agreeing exactly — their mean absolute deviation."""
+    if z is None or not math.isfinite(z):
+        return "—"
+    return f"{z:+.1f}" + Z_FROM_WORDS.get(z_from or "mad", "")
+
+
+Z_FROM_WORDS = {"mad": "",
+                "sigma": " in units of the parameter's own 1σ (the boards spread less)",
+                "mean_ad": " from the mean absolute deviation: half the boards or more "
+                           "agree exactly"}
 
 
 def _order(command: str, name: str) -> tuple[int, str]:

@@ -205,7 +205,7 @@ def _print(command: str, doc: dict[str, Any]) -> None:
     for o in doc["outliers"]:
         console.print(f"  [bold red]outlier:[/] {escape(o['board'])} {escape(o['parameter'])} = "
                       f"{o['value']:.6g} (median of the boards {o['median']:.6g}, robust z "
-                      f"{format_z(o['robust_z'])})")
+                      f"{format_z(o['robust_z'], o.get('z_from'))})")
     if not doc["outliers"] and len(doc["boards"]) >= 3:
         console.print("  no outliers across the boards (robust z within ±3.5)")
 

@@ -54,7 +54,7 @@ def build(command: str, doc: dict[str, Any], base: Path | None = None) -> Report
     if doc["outliers"]:
         s.table(["board", "parameter", "value", "median of boards", "MAD", "robust z"],
                 [[o["board"], o["parameter"], f"{o['value']:.6g}", f"{o['median']:.6g}",
-                  f"{o['mad']:.3g}", format_z(o["robust_z"])] for o in doc["outliers"]])
+                  f"{o['mad']:.3g}", format_z(o["robust_z"], o.get("z_from"))] for o in doc["outliers"]])
     else:
         s.text("No board is an outlier." if len(doc["boards"]) >= 3 else
                "Fewer than three boards: no outliers are judged.")
