@@ -560,3 +560,50 @@ def test_errors_name_the_input_as_given(sim_dir, tmp_path, monkeypatch):
     assert_one_line_error(proc, "imucal: error: drawer/warm.mcap: the temperature changes")
     proc = run_here("tempcal", "drawer/t.bin", "--tclr", "--order", "1", check=False)
     assert_one_line_error(proc, "imucal: error: drawer/t.bin TCLR I=0: the accelerometer")
+
+
+def test_the_recording_a_model_was_fitted_on_is_within_its_range(exported, warm):
+    """Session 7 T7-4: the valid range is the 1 s-smoothed temperature's, so the warm-up's own
+    first and last raw samples lie ~0.03 °C beyond it, and every command applying the model to
+    its own warm-up warned "0% of the samples (12.0 … 48.0 °C) are outside … 12.0 … 48.0 °C"."""
+    paths, _ = exported
+    lo, hi = read_calibration(paths["cal"]).temperature.valid_range_c
+    temp = load_imu(warm).temp
+    assert temp.min() < lo and temp.max() > hi  # raw samples outside: the old check warned
+    proc = run_here("drift", warm, "--calibration", paths["cal"], "--json")
+    assert "valid range" not in proc.stderr
+    assert not [w for w in json.loads(proc.stdout)["warnings"] if "valid range" in w]
+
+
+def test_the_share_outside_the_range_is_counted_on_smoothed_temperatures(exported, sim_dir):
+    """A recording warming beyond the model's range: the share outside is that of the samples
+    whose temperature — and its 1 s average — is more than one count (1/340 °C) past the range
+    (counted here by hand), with the digits it needs, and the range to two decimals."""
+    from imucal.analysis.tempcal import smooth
+    from imucal.io.calibration_file import share_text, temperature_warning
+
+    paths, _ = exported
+    cal = read_calibration(paths["cal"])
+    lo, hi = cal.temperature.valid_range_c
+    hot = make_session(sim_dir, "hot2", scenario="warm-up", seed=21, duration_s=120.0,
+                       noise=DATASHEET, warmup=WarmupSettings(start_c=30.0, end_c=48.4, run=3))
+    data = load_imu(hot)
+    ts = smooth(data.temp, int(round(data.rate_hz)))
+    beyond = (data.temp > hi + 1 / 340) | (data.temp < lo - 1 / 340)  # clamped when applied
+    out = int(np.count_nonzero(beyond & ((ts > hi + 1 / 340) | (ts < lo - 1 / 340))))
+    assert 0 < out < data.n
+    w = temperature_warning(data, cal)
+    assert w is not None and w.startswith(f"{share_text(out, data.n)} of the samples ({out:,} "
+                                          f"above it, up to {ts.max():.2f} °C, 1 s averages)")
+    assert f"valid range {lo:.2f} … {hi:.2f} °C" in w
+    proc = run_here("drift", hot, "--calibration", paths["cal"], "--json")
+    assert w in proc.stderr
+
+
+@pytest.mark.parametrize("part, whole, text", [
+    (55, 90029, "0.061 %"), (1, 90029, "0.0011 %"), (5, 100, "5.0 %"), (37, 100, "37 %"),
+    (995, 1000, "99.5 %"), (9999, 10000, "99.99 %"), (100, 100, "100 %")])
+def test_a_share_has_the_digits_it_needs(part, whole, text):
+    from imucal.io.calibration_file import share_text
+
+    assert share_text(part, whole) == text

@@ -175,7 +175,7 @@ def _table_of_counts(session: Path, output: Path, calibration: Path | None,
     if calibration is not None:
         cal = read_calibration(calibration)
         temp = temperature_values(counts.raw) if counts.temperature else None
-        if w := temperature_warning_of(temp, session.name, cal):
+        if w := temperature_warning_of(temp, session.name, cal, counts.rate_hz):
             warn(w)
         del temp
     moving = still < STILL_FRACTION

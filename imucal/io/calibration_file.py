@@ -407,12 +407,25 @@ def _non_finite(obj: Any, where: str = "") -> str | None:
 
 def temperature_warning(data: ImuData, cal: Calibration) -> str | None:
     """Why the temperature model cannot be applied as made for these samples, or None."""
-    return temperature_warning_of(data.temp, data.name, cal)
+    return temperature_warning_of(data.temp, data.name, cal, data.rate_hz)
 
 
-def temperature_warning_of(temp: np.ndarray | None, name: str, cal: Calibration) -> str | None:
+TEMPERATURE_SMOOTH_S = 1.0
+"""The moving average `imucal tempcal` applies to the temperature before fitting (its
+``TempcalSettings.smooth_s``): the model's valid range is the smoothed temperature's, so a sample
+is judged by its smoothed temperature too (docs/temperature-calibration.md)."""
+TEMPERATURE_RESOLUTION_C = 1.0 / mpu6050.TEMP_SENSITIVITY
+"""One count of the MPU-6050's temperature, °C: closer to the range than this is in it."""
+
+
+def temperature_warning_of(temp: np.ndarray | None, name: str, cal: Calibration,
+                           rate_hz: float | None = None) -> str | None:
     """:func:`temperature_warning` of the temperatures ``temp`` (None: no channel) of the input
-    ``name``."""
+    ``name`` sampled at ``rate_hz`` (None or 0: judged sample by sample). A sample is outside the
+    model's valid range when its temperature, and that temperature smoothed as tempcal smooths
+    it (:data:`TEMPERATURE_SMOOTH_S`, shorter at the ends), are more than one temperature count
+    beyond it: the range is the smoothed temperature's, so the recording a model was fitted on,
+    whose first and last raw samples lie ~0.03 °C beyond it, is within it (session 7, T7-4)."""
     tc = cal.temperature
     if tc is None:
         return None
@@ -420,14 +433,51 @@ def temperature_warning_of(temp: np.ndarray | None, name: str, cal: Calibration)
         return (f"{name or 'the input'} has no temperature channel: the calibration's "
                 "temperature model is not applied (static part only)")
     lo, hi = tc.valid_range_c
-    t = temp[np.isfinite(temp)]
-    out = np.count_nonzero((t < lo) | (t > hi))
-    if out:
-        return (f"{out / t.size:.0%} of the samples ({float(t.min()):.1f} … {float(t.max()):.1f} "
-                f"°C) are outside the temperature model's valid range {lo:.1f} … {hi:.1f} °C: "
-                "corrected at the nearest end of the range; record a wider warm-up "
-                "(`imucal tempcal`) to cover them")
-    return None
+    lo_in, hi_in = lo - TEMPERATURE_RESOLUTION_C, hi + TEMPERATURE_RESOLUTION_C
+    finite = np.isfinite(temp)
+    with np.errstate(invalid="ignore"):
+        candidates = np.flatnonzero(finite & ((temp < lo_in) | (temp > hi_in)))
+    if not candidates.size:
+        return None
+    n = max(1, int(round(TEMPERATURE_SMOOTH_S * rate_hz))) if rate_hz and \
+        math.isfinite(rate_hz) and rate_hz > 0 else 1
+    if n > 1:  # the centred moving average at the candidates only (tempcal's, less its NaN)
+        total = np.concatenate([[0.0], np.cumsum(np.where(finite, temp, 0.0))])
+        count = np.concatenate([[0], np.cumsum(finite)])
+        a = np.clip(candidates - n // 2, 0, temp.size)
+        b = np.clip(candidates + n // 2 + 1, 0, temp.size)
+        smoothed = (total[b] - total[a]) / (count[b] - count[a])
+        del total, count
+    else:
+        smoothed = temp[candidates]
+    below = int(np.count_nonzero(smoothed < lo_in))
+    above = int(np.count_nonzero(smoothed > hi_in))
+    if not below + above:
+        return None
+    parts = []
+    if below:
+        parts.append(f"{below:,} below it, down to {float(np.min(smoothed)):.2f} °C")
+    if above:
+        parts.append(f"{above:,} above it, up to {float(np.max(smoothed)):.2f} °C")
+    return (f"{share_text(below + above, int(finite.sum()))} of the samples ({'; '.join(parts)}"
+            f"{', 1 s averages' if n > 1 else ''}) are outside the temperature model's valid "
+            f"range {lo:.2f} … {hi:.2f} °C: corrected at the nearest end of the range; record a "
+            "wider warm-up (`imucal tempcal`) to cover them")
+
+
+def share_text(part: int, whole: int) -> str:
+    """``part`` of ``whole`` as a percentage with the digits it needs: "37 %", "0.06 %",
+    "0.0011 %" — never "0 %" for a share that is not 0 nor "100 %" for one short of all."""
+    pct = 100.0 * part / whole
+    if part == whole:
+        return "100 %"
+    if pct >= 99:  # the digits that tell it from all
+        return f"{100 - float(f'{100 - pct:.2g}'):g} %"
+    if pct >= 10:
+        return f"{pct:.0f} %"
+    if pct >= 1:
+        return f"{pct:.1f} %"
+    return f"{float(f'{pct:.2g}'):g} %"
 
 
 CALIBRATION_APPLIED = "calibration applied"
