@@ -481,3 +481,57 @@ def test_a_lost_first_chunk_counts_its_own_dropouts(tmp_path):
     run_here("repair", bad, "-o", fixed)
     c = read_session(fixed, warn=False)
     assert c.dropped == s.dropped and c.lost_before == s.lost_before
+
+
+class _TextPort:
+    """A serial port that delivers the given bytes in pieces, then nothing."""
+
+    def __init__(self, data: bytes, piece: int = 997) -> None:
+        self.data, self.pos, self.piece, self.timeout, self.port = data, 0, piece, 0.1, "fake"
+
+    @property
+    def in_waiting(self) -> int:
+        return min(self.piece, len(self.data) - self.pos)
+
+    def read(self, n: int) -> bytes:
+        out = self.data[self.pos:self.pos + max(n, 1)]
+        self.pos += len(out)
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_text_sketch_that_restarts_keeps_its_lines(tmp_path):
+    # an Arduino sketch printing its own sample number first, reset mid-capture: the number
+    # begins again; the source refused every line after it (a sequence going back), now the
+    # lines are a new run — a single garbled number (not followed by its successor) is still
+    # refused
+    from imucal.device.sources import SerialTextSource
+
+    rng = np.random.default_rng(4)
+    raw = rng.integers(-300, 300, (500, 7))
+    raw[:, 2] += 16384
+    seqs = [*range(300), *range(200)]
+    lines = [f"{q}\t" + "\t".join(str(int(v)) for v in (*r[0:3], *r[4:7], 2000)) + "\r\n"
+             for q, r in zip(seqs, raw, strict=True)]
+    lines.insert(150, "7\t" + lines[150].split("\t", 1)[1])  # one garbled sample number
+    src = SerialTextSource(_TextPort("".join(lines).encode()), 115200, 2, 250, 100.0)
+    path = tmp_path / "text.mcap"
+    rec = Recorder(path, src.config)
+    while src.ser.in_waiting:
+        ch = src.read(0.0)
+        if ch is not None:
+            rec.add(ch)
+    tail = src.flush()
+    if tail is not None:
+        rec.add(tail)
+    rec.close()
+    assert rec.stats.samples == 500 and rec.stats.restarts == 1
+    assert src.bad_lines == 1  # the garbled one
+    s = read_session(path, warn=False)
+    assert s.samples == 500 and s.restarts == [300] and s.dropped == 0
+    assert s.counter.tolist() == seqs and np.array_equal(s.raw[:, [0, 1, 2, 4, 5, 6]],
+                                                         raw[:, [0, 1, 2, 4, 5, 6]])
+    data = load_imu(path)
+    assert np.all(np.diff(data.t) > 0) and data.dropped == 0

@@ -170,6 +170,7 @@ class Recorder:
         if np.all((steps > 0) & (steps < (1 << 31))):  # the usual case: all move forward
             self._remember(ch)
             return ch, []
+        told = set(ch.restarts)  # the source saw the device restart there (a text sketch)
         dev = ch.device_time_us.astype(np.int64)
         seen = {(int(a), int(b)) for a, b in zip(self.seen["counter"], self.seen["dev"],
                                                  strict=True)}
@@ -178,13 +179,13 @@ class Recorder:
         starts: list[int] = []
         for i in range(len(c)):  # a duplicate is in this chunk: sort it out sample by sample
             if prev is not None and not 0 < (c[i] - prev) % (1 << 32) < (1 << 31):
-                if prev_dev is not None and dev[i] < prev_dev and \
-                        (int(c[i]), int(dev[i])) not in seen:
+                if i in told or (prev_dev is not None and dev[i] < prev_dev and
+                                 (int(c[i]), int(dev[i])) not in seen):
                     starts.append(i)  # the device restarted
                     self.stats.restarts += 1
                     self.stats.events.append(
                         f"the device restarted (its counter went back from {prev:,} to "
-                        f"{int(c[i]):,}, its clock from {prev_dev * 1e-6:.3f} to "
+                        f"{int(c[i]):,}, its clock from {(prev_dev or 0) * 1e-6:.3f} to "
                         f"{dev[i] * 1e-6:.3f} s): the samples after it are kept as a new run")
                 else:
                     keep[i] = False

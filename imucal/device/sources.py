@@ -25,6 +25,9 @@ class Chunk:
     device_time_us: np.ndarray
     log_time_ns: np.ndarray
     events: list[str] = field(default_factory=list)
+    restarts: list[int] = field(default_factory=list)
+    """Rows at which the source saw the device restart (a text sketch's own sample number
+    begun again): the recorder keeps them as a new run, whatever its clock says."""
 
 
 def _now_ns() -> int:
@@ -181,6 +184,11 @@ class SerialTextSource:
         """The last line, waiting for the next one to judge it against both neighbours."""
         self._prev: tuple[int, ...] | None = None
         self._last_seq: int | None = None
+        self._restart: tuple[int, tuple[int, ...], tuple[int, int]] | None = None
+        """A line whose sample number went back: the sketch restarted if the next line goes on
+        from it (a garbled digit does not), else it is refused."""
+        self._restarted: set[tuple[int, int]] = set()
+        """(sample number, device stamp) of the accepted lines that begin a run."""
         self.config = SensorConfig(accel_range_g=accel_range_g, gyro_range_dps=gyro_range_dps,
                                    dlpf_cfg=-1, smplrt_div=0, rate_hz=rate_hz,
                                    source="serial-text", host=_hostname(), start_time=_iso_now(),
@@ -244,7 +252,12 @@ class SerialTextSource:
         counter = np.array([c for c, _, _s in rows], dtype=np.uint64).astype(np.uint32)
         dev = np.array([d for _, _, (d, _w) in rows], dtype=np.uint64)
         log = np.array([w for _, _, (_d, w) in rows], dtype=np.uint64)
-        return Chunk(raw, counter, dev, log, events)
+        restarts = [i for i, (c, _, (d, _w)) in enumerate(rows) if (c, d) in self._restarted]
+        if restarts:
+            self._restarted -= {(int(counter[i]), int(dev[i])) for i in restarts}
+            events = [*events, "the sketch restarted (its sample number began again): the "
+                      "lines after it are kept as a new run"]
+        return Chunk(raw, counter, dev, log, events, restarts)
 
     def _check(self, index: int, v: tuple[int, ...], stamp: tuple[int, int]
                ) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:
@@ -274,16 +287,37 @@ class SerialTextSource:
             return []
         if self.sequence:
             seq, v = v[0], v[1:]
-            if self._last_seq is not None and not 0 < seq - self._last_seq <= 10_000:
+            cand, self._restart = self._restart, None
+            if cand is not None and seq == cand[0] + 1:  # the sketch restarted at cand
+                self._restarted.add((cand[0], cand[2][0]))
+                self._last_seq = cand[0]
+                out = self._accept(*cand)
+                self._last_seq = seq
+                return out + self._accept(seq, v, stamp)
+            if cand is not None:
                 self.bad_lines += 1
+            if self._last_seq is not None and not 0 < seq - self._last_seq <= 10_000:
+                if seq < self._last_seq:
+                    self._restart = (seq, v, stamp)  # judged by the next line
+                else:
+                    self.bad_lines += 1
                 return []
             self._last_seq = seq
             index = seq
+        return self._accept(index, v, stamp)
+
+    def _accept(self, index: int, v: tuple[int, ...], stamp: tuple[int, int]
+                ) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:
+        """A line that passed its own checks, held back to be judged against its neighbours
+        (the spike test); returns the lines now accepted."""
         out = []
         held, self._held = self._held, (index, v, stamp)
         if held is not None:
             if self._spike(self._prev, held[1], v):
                 self.bad_lines += 1
+                if (held[0], held[2][0]) in self._restarted:  # the run begins with the next
+                    self._restarted.discard((held[0], held[2][0]))
+                    self._restarted.add((index, stamp[0]))
             else:
                 out.append(held)
                 self._prev = held[1]

@@ -37,6 +37,7 @@ from imucal.session import integrity
 from imucal.session import records as mr
 from imucal.session import schema as ss
 from imucal.session.model import (
+    HOST_STAMPED,
     Pose,
     SensorConfig,
     Session,
@@ -1937,7 +1938,9 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
             f"{path}: no {ss.SAMPLE_TOPIC} channel (topics: {', '.join(topics) or 'none'}): "
             "not an imucal session; export other data to a contract CSV (t, ax..gz) instead"
         )
-    s, restarts, order_note = _channel_rows(r, sample_ids, "samples", "device_time_us")
+    host = r.metadata.get(ss.CONFIG_METADATA, {}).get("source") == HOST_STAMPED
+    s, restarts, order_note = _channel_rows(r, sample_ids, "samples", "device_time_us",
+                                            host_clock=host)
     truth = None
     truth_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.TRUTH_RECORD]
     truth_ids += [cid for cid, b in r.blocks.items() if b.truth]
@@ -2003,7 +2006,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
 
 
 def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None,
-                  pairs: set[tuple[int, int]] | None = None,
+                  pairs: set[tuple[int, int]] | None = None, host_clock: bool = False,
                   ) -> tuple[dict[str, np.ndarray], list[int], str]:
     """The rows of the sample (or ground-truth) channels ``ids`` (the first with rows first) in
     order (:func:`_in_counter_order`), the rows where the device restarted, and the damage found.
@@ -2015,7 +2018,7 @@ def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None,
     parts, notes = [], []
     for cid in with_rows:
         cols, restarts, note = _in_counter_order(r.sink_of(cid).result(), what, clock,
-                                                 pairs=pairs)
+                                                 pairs=pairs, host_clock=host_clock)
         parts.append(cols)
         if note:
             notes.append(note if len(with_rows) == 1 else f"{_topic_of(r, cid)}: {note}")
@@ -2026,7 +2029,8 @@ def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None,
     first = [int(p["log_time"][0]) if len(p["log_time"]) else 0 for p in parts]
     parts = [parts[j] for j in np.argsort(first, kind="stable")]  # the earlier recording first
     joined = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    cols, restarts, both = _in_counter_order(joined, what, clock, merged=True, pairs=pairs)
+    cols, restarts, both = _in_counter_order(joined, what, clock, merged=True, pairs=pairs,
+                                             host_clock=host_clock)
     r.notes.append(f"the file holds both layouts' {what} ({counts}; an `mcap merge` of two "
                    f"recordings?): both read and merged by counter, {len(cols['counter']):,} "
                    f"{what} in all" + (f"; {both}" if both else ""))
@@ -2041,6 +2045,7 @@ def _topic_of(r: _Reader, cid: int) -> str:
 
 def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None = None,
                       merged: bool = False, pairs: set[tuple[int, int]] | None = None,
+                      host_clock: bool = False,
                       ) -> tuple[dict[str, np.ndarray], list[int], str]:
     """The rows of ``cols`` (a channel's fields, ``counter`` and ``log_time`` among them) in
     device-counter order within each run of the device (between its restarts), the rows where
@@ -2065,21 +2070,22 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
     the ground truth (no device clock, and in the block layout one log time per block), the
     (counter before, counter after) of the samples' restarts: a step back of the truth's
     counter is a restart when it is one of these and its log time is no earlier than any
-    before."""
+    before. ``host_clock``: the device times are the host's (a text sketch's lines stamped on
+    arrival), so a restart is the counter going back while the log time goes on."""
     counter = cols["counter"]
     if counter_steps_forward(counter):
         return cols, [], ""
     u = unwrap_counter(counter)
     log = cols["log_time"].astype(np.int64)
-    dev = cols.get(clock) if clock else None
-    starts = _restart_rows(u, dev, log, pairs, counter)
+    dev = cols.get(clock) if clock and not host_clock else None
+    starts = _restart_rows(u, dev, log, pairs, counter, host_clock)
     if starts.size:
         forward = np.diff(u) > 0
         forward[starts - 1] = True
         if forward.all() and bool(np.all(np.diff(log) >= 0)):  # only restarts: every run in
             return cols, starts.tolist(), ""  # order as it is (and the host's time too)
     n = len(u)
-    order, starts = _runs_by_host_time(u, counter, dev, log, pairs)
+    order, starts = _runs_by_host_time(u, counter, dev, log, pairs, host_clock)
     del u, log
     kept: list[np.ndarray] = []
     restarts: list[int] = []
@@ -2119,17 +2125,20 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
 
 def _restart_rows(u: np.ndarray, dev: np.ndarray | None, log: np.ndarray,
                   pairs: set[tuple[int, int]] | None = None, counter: np.ndarray | None = None,
-                  ) -> np.ndarray:
+                  host_clock: bool = False) -> np.ndarray:
     """The rows (in the order given) where the device may have restarted: the unwrapped
     counter ``u`` does not step forward, nor does the device clock ``dev``, while the host's
     log time ``log`` (int64 ns) does. Chunks swapped or written twice step the log time back,
     or repeat it, with the counter (a chunk moved ahead of others makes a candidate that
     :func:`_runs_by_host_time` finds is none). Rows without a device clock (the ground truth):
     a step back whose (counter before, counter after) is one of the samples' restarts
-    (``pairs``, of the raw ``counter``), its log time no earlier than the row's before."""
-    if u.size < 2 or (dev is None and not pairs):
+    (``pairs``, of the raw ``counter``), its log time no earlier than the row's before;
+    ``host_clock`` (the device times are the host's): the counter back, the log time on."""
+    if u.size < 2 or (dev is None and not pairs and not host_clock):
         return np.zeros(0, np.int64)
     back = np.diff(u) <= 0
+    if host_clock:
+        return np.flatnonzero(back & (log[1:] > log[:-1])) + 1
     if dev is not None:
         back &= (dev[1:] <= dev[:-1]) & (log[1:] > log[:-1])
         return np.flatnonzero(back) + 1
@@ -2147,7 +2156,7 @@ STRETCH_LOG_JUMP_NS = 1_000_000_000
 
 def _runs_by_host_time(u: np.ndarray, counter: np.ndarray, dev: np.ndarray | None,
                        log: np.ndarray, pairs: set[tuple[int, int]] | None,
-                       ) -> tuple[np.ndarray, np.ndarray]:
+                       host_clock: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The rows run by run of the device (each in file order) and where each run after the
     first begins in that order, for rows out of order: the file is cut into stretches — rows in
     a row whose counter, device clock and log time all go forward (a log step over
@@ -2180,7 +2189,7 @@ def _runs_by_host_time(u: np.ndarray, counter: np.ndarray, dev: np.ndarray | Non
             hi_c, hi_d, hi_l = c1, d1, l1
         else:
             assert hi_d is not None and hi_l is not None
-            if dev is not None:
+            if dev is not None or host_clock:
                 new = l0 > hi_l and c0 <= hi_c and d0 <= hi_d
             else:
                 new = bool(pairs) and l0 >= hi_l and c0 <= hi_c and \
