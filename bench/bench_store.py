@@ -33,12 +33,17 @@ Measured, block revision 2 (times as a base plus uint32 offsets), read by its ve
 fresh processes, four rounds (load average 10.3-11.6): lz4 (the default) 0.681x the raw arrays,
 load CPU 0.122-0.163 s = 3.4-3.5x np.load's 0.036-0.037 s (wall 5.2x: 0.50 s vs 0.096 s), the
 reader before (7163f5b) 6.6-6.8x; zstd-1 6.3x; uncompressed 2.6-2.7x; revision 1 zstd-3 7.5-7.9x
-(before 10.3-10.6x). This script at load average 12.9-13.0: CPU 0.145 s vs np.load's 0.028 s
-(5.2x), wall 0.566 s vs 0.122 s (4.6x), peak memory 1.10x decoded (1.98x before), CRC 0.999x,
-writing 2.43 M samples/s (7.27 per CPU second). The wall time two idle cores would give,
-estimated from each thread's CPU time (the main thread's 9-10 ms plus half the workers'
-~110 ms): ~70 ms, 1.9-2.0x np.load - not measured idle here; the "floor" below is now slower
-than the reader (0.72x). The figures before the block layout (10 M samples, per-sample layout, load
+(before 10.3-10.6x). This script, twice (load average 12.9-13.0, then 11.8-12.7): CPU 0.145 /
+0.170 s vs np.load's 0.028 / 0.029 s (5.2x / 5.9x; its codec table 0.129 / 0.117 s, 4.6x /
+4.1x), wall 0.566 / 0.633 s vs 0.122 / 0.093 s (4.6x / 6.8x), peak memory 1.10-1.11x decoded
+(1.98x before), CRC 0.999x / 0.880x (its CPU 5.9-6.5 ms, 1 %), writing 2.43 / 2.75 M samples/s
+(7.3 / 10.4 per CPU second); uncompressed blocks 3.0-3.6x np.load's CPU. np.load's own CPU moves
+with the page cache (0.025-0.047 s for the same files on this machine), so compare ratios within
+one run only. The wall time two idle cores would give, estimated from each thread's CPU time
+(the main thread's 9-10 ms plus half the workers' ~110 ms): ~70 ms, 1.9-2.0x np.load - not
+measured idle here. The plain reader ("floor") is no faster than imucal's any more: imucal took
+0.72x and 0.85x its wall time in the two runs (1.83x in a third, at load average 14, broken
+off). The figures before the block layout (10 M samples, per-sample layout, load
 average 9–14): imucal 6.8–7.5× np.load's CPU, its floor 6.6×, the CRC 6 %.
 Finding T15, 3.6 M samples (1 h at 1 kHz, per-sample layout, 186 MB; load average 7–11): the
 metadata checksums cost about 0.2 ms per load (CPU 0.150–0.162 s checked vs 0.153–0.163 s
