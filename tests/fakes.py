@@ -311,3 +311,42 @@ class FakeMpuBus:
 
     def close(self):
         self.closed = True
+
+
+class TextPort:
+    """A serial port that delivers the given bytes in pieces, then nothing (a text sketch's
+    output, read without a pty)."""
+
+    def __init__(self, data: bytes, piece: int = 997) -> None:
+        self.data, self.pos, self.piece, self.timeout, self.port = data, 0, piece, 0.1, "fake"
+
+    @property
+    def in_waiting(self) -> int:
+        return min(self.piece, len(self.data) - self.pos)
+
+    def read(self, n: int) -> bytes:
+        out = self.data[self.pos:self.pos + max(n, 1)]
+        self.pos += len(out)
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+def chunk_spans(data: bytes) -> tuple[bytes, list[bytes], bytes]:
+    """A session file's bytes as its head, each chunk with its message indexes, and its tail
+    (to swap or repeat chunks as a copy tool might)."""
+    from imucal.session import records as mr
+
+    starts, end, pos = [], None, len(mr.MAGIC)
+    while pos + 9 <= len(data):
+        op, length = mr._REC_HEAD.unpack_from(data, pos)
+        if op == mr.OP_CHUNK:
+            starts.append(pos)
+        elif op == mr.OP_DATA_END:
+            end = pos
+            break
+        pos += 9 + length
+    assert end is not None
+    spans = [data[a:b] for a, b in zip(starts, [*starts[1:], end], strict=True)]
+    return data[: starts[0]], spans, data[end:]

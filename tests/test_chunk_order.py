@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fakes import chunk_spans
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from imucal.commands.repair import repair_metadata
-from imucal.session import records as mr
 from imucal.session import schema as ss
 from imucal.session.model import SensorConfig, unwrap_counter
 from imucal.session.reader import read_session
@@ -41,19 +41,8 @@ class Written:
         w.write_truth(self.counter, self.q, self.omega, self.log)
         w.close()
         self.data = self.path.read_bytes()
-        starts, end, pos = [], None, len(mr.MAGIC)
-        while pos + 9 <= len(self.data):
-            op, length = mr._REC_HEAD.unpack_from(self.data, pos)
-            if op == mr.OP_CHUNK:
-                starts.append(pos)
-            elif op == mr.OP_DATA_END:
-                end = pos
-                break
-            pos += 9 + length
-        assert end is not None and len(starts) >= 6
-        self.head = self.data[: starts[0]]
-        self.spans = [self.data[a:b] for a, b in zip(starts, starts[1:] + [end], strict=True)]
-        self.tail = self.data[end:]
+        self.head, self.spans, self.tail = chunk_spans(self.data)
+        assert len(self.spans) >= 6
 
 
 @pytest.fixture(scope="module", params=[("blocks", 0), ("samples", 0),

@@ -650,29 +650,12 @@ def test_absurd_inputs_are_refused_with_the_bound(args, needle, small, tmp_path,
 
 
 # ----------------------------------------------------------------------------- 5: text serial
-class _TextPort:
-    """A serial port that delivers the given bytes in pieces, then nothing."""
-
-    def __init__(self, data: bytes, piece: int = 997) -> None:
-        self.data, self.pos, self.piece, self.timeout, self.port = data, 0, piece, 0.1, "fake"
-
-    @property
-    def in_waiting(self) -> int:
-        return min(self.piece, len(self.data) - self.pos)
-
-    def read(self, n: int) -> bytes:
-        out = self.data[self.pos:self.pos + max(n, 1)]
-        self.pos += len(out)
-        return out
-
-    def close(self) -> None:
-        pass
-
-
 def _text_capture(lines: list[str]):
+    from fakes import TextPort
+
     from imucal.device.sources import SerialTextSource
 
-    src = SerialTextSource(_TextPort("".join(lines).encode("latin-1")), 115200, 2, 250, 100.0)
+    src = SerialTextSource(TextPort("".join(lines).encode("latin-1")), 115200, 2, 250, 100.0)
     chunks = []
     while src.ser.in_waiting:
         ch = src.read(0.0)

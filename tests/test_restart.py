@@ -11,17 +11,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import make_session, run_here
+from fakes import TextPort, chunk_spans
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from imucal.device.capture import Recorder
 from imucal.device.sources import Chunk
 from imucal.io.load import load_imu, load_imu_and_session, load_session_counts
-from imucal.session import records as mr
 from imucal.session.model import SensorConfig, Truth
 from imucal.session.reader import read_session, read_session_reference
 from imucal.session.writer import _SAMPLE_COLUMNS, SessionWriter, _block_length, write_session
-from tests.conftest import make_session, run_here
 
 T0 = 1_700_000_000_000_000_000
 RATE = 100.0
@@ -123,22 +123,6 @@ def test_dropped_samples_inside_a_run_still_count(tmp_path):
     assert data.dropped == 3 and data.restarts.tolist() == [1498]
     assert [(int(i), int(m)) for i, m in data.gaps] == [(100, 2), (1998, 1)]
     assert len(data.segments()) == 4
-
-
-def chunk_spans(data: bytes) -> tuple[bytes, list[bytes], bytes]:
-    """The file as its head, each chunk with its message indexes, and its tail."""
-    starts, end, pos = [], None, len(mr.MAGIC)
-    while pos + 9 <= len(data):
-        op, length = mr._REC_HEAD.unpack_from(data, pos)
-        if op == mr.OP_CHUNK:
-            starts.append(pos)
-        elif op == mr.OP_DATA_END:
-            end = pos
-            break
-        pos += 9 + length
-    assert end is not None
-    spans = [data[a:b] for a, b in zip(starts, [*starts[1:], end], strict=True)]
-    return data[: starts[0]], spans, data[end:]
 
 
 @pytest.mark.parametrize("layout", ["blocks", "samples"])
@@ -483,25 +467,6 @@ def test_a_lost_first_chunk_counts_its_own_dropouts(tmp_path):
     assert c.dropped == s.dropped and c.lost_before == s.lost_before
 
 
-class _TextPort:
-    """A serial port that delivers the given bytes in pieces, then nothing."""
-
-    def __init__(self, data: bytes, piece: int = 997) -> None:
-        self.data, self.pos, self.piece, self.timeout, self.port = data, 0, piece, 0.1, "fake"
-
-    @property
-    def in_waiting(self) -> int:
-        return min(self.piece, len(self.data) - self.pos)
-
-    def read(self, n: int) -> bytes:
-        out = self.data[self.pos:self.pos + max(n, 1)]
-        self.pos += len(out)
-        return out
-
-    def close(self) -> None:
-        pass
-
-
 def test_a_text_sketch_that_restarts_keeps_its_lines(tmp_path):
     # an Arduino sketch printing its own sample number first, reset mid-capture: the number
     # begins again; the source refused every line after it (a sequence going back), now the
@@ -516,7 +481,7 @@ def test_a_text_sketch_that_restarts_keeps_its_lines(tmp_path):
     lines = [f"{q}\t" + "\t".join(str(int(v)) for v in (*r[0:3], *r[4:7], 2000)) + "\r\n"
              for q, r in zip(seqs, raw, strict=True)]
     lines.insert(150, "7\t" + lines[150].split("\t", 1)[1])  # one garbled sample number
-    src = SerialTextSource(_TextPort("".join(lines).encode()), 115200, 2, 250, 100.0)
+    src = SerialTextSource(TextPort("".join(lines).encode()), 115200, 2, 250, 100.0)
     path = tmp_path / "text.mcap"
     rec = Recorder(path, src.config)
     while src.ser.in_waiting:
