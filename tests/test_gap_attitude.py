@@ -23,10 +23,13 @@ from imucal.algo.attitude.gaps import (
     bias_random_walk_rad_s,
     carried_sigma,
     hold_heading,
+    turning,
     yaw_rad,
 )
+from imucal.algo.attitude.quaternion_filter import QuaternionFilterSettings
 from imucal.analysis.fuse import (
     SMOOTH_PIECE_MIN_ROWS,
+    _rest_bias,
     fuse,
     gap_pieces,
     gap_warning,
@@ -376,25 +379,61 @@ def test_a_gap_that_ends_in_a_coordinated_turn_is_not_realigned(tmp_path, seed):
         assert got < 2.0 * max(whole, 2.5), (method, got, whole)
 
 
-@pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
-def test_a_fast_hand_held_rotation_is_no_coordinated_turn():
-    """BROAD trial 06 with 90 samples (0.32 s) missing at t = 98 s (session 6, T6-16's
-    reproduction): its norm and axis swing, and the smoother's piece after the gap is
-    re-aligned, not joined to the one before (that stepped over the gap: 0.61° → 4.67°)."""
+def broad_holes(trial: str, count: int) -> tuple[ImuData, np.ndarray, np.ndarray, list[int]]:
+    """A BROAD trial (its data, truth, the rows the truth holds) and ``count`` rows spread
+    evenly over its scored movement, where the tests below cut holes."""
     from conftest import broad_trial
 
+    path = next((BROAD_06.parent).glob(f"{trial}_*.mat"))
+    data, m = broad_trial(str(path))
+    q_true = np.asarray(m["opt_quat"], float)
+    ok = np.all(np.isfinite(q_true), axis=1)
+    moving = np.flatnonzero(np.squeeze(m["movement"]).astype(bool))
+    return data, q_true, ok, [int(moving[int((j + 0.5) / count * len(moving))])
+                              for j in range(count)]
+
+
+@pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
+@pytest.mark.parametrize("trial", ["06", "09", "21", "26"])
+def test_a_hand_held_rotation_is_no_coordinated_turn_anywhere(trial):
+    """Session 7, T7-1: BROAD's hand-held rotations pass the quaternion filter's turn
+    condition (norm above g, a rate about the accelerometer's direction) in 0.5 s window after
+    window, so gaps.turning called 15–54 of 60 holes' pieces coordinated turns (trials 06, 09,
+    21, 26) and the smoother stepped over those gaps: a 0.3 s hole in trial 06 at 86.7 s
+    0.606° → 5.37°. A turn's rate and bank are steady in the sensor's frame, a hand's swing:
+    now none of them is one."""
+    data, _, _, rows = broad_holes(trial, 60)
+    b_rest, g_rest, b_first = _rest_bias(data, [], np.zeros(3))  # as fuse's smoother
+    g = data.gyro - (b_rest if b_rest is not None else b_first)
+    s = QuaternionFilterSettings()
+    after = int(round(0.3 * data.rate_hz))
+    called = [k for k in rows if turning(g[k + after:], data.accel[k + after:],
+                                         data.t[k + after:], 3.0, g_rest,
+                                         s.disturbance_mps2, math.radians(s.turn_rate_dps))]
+    assert not called, [round(float(data.t[k]), 1) for k in called]
+
+
+@pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
+@pytest.mark.parametrize("trial", ["06", "09", "21"])
+def test_a_hole_in_a_hand_held_rotation_costs_the_smoother_little(trial):
+    """Session 7, T7-1: BROAD trials 06, 09 and 21 with one hole of 0.3 s or 1 s at each of
+    8 places in their movement. The smoother stepped over those whose next piece it took for
+    a coordinated turn: up to 4.5°, 5.6°, 6.9° (0.61°, 0.65°, 0.78° without the hole); now
+    each piece after a hole is re-aligned, and every hole costs under 20 % (offline VQF on the
+    same samples: up to 16 %)."""
     from imucal.analysis.fuse import inclination_rmse_deg
 
-    data, m = broad_trial(str(BROAD_06))
-    q_true = np.asarray(m["opt_quat"], float)
-    keep = np.r_[0:27999, 28089:data.n]  # the tester's awk 'NR<28000 || NR>=28090'
-    holed = keep_rows(data, keep)
-    ok = np.all(np.isfinite(q_true), axis=1)
-    whole = inclination_rmse_deg(fuse(data, fuse_settings("smoother")).q[ok], q_true[ok])
-    r = fuse(holed, fuse_settings("smoother"))
-    assert any("pieces" in n for n in r.notes)
-    got = inclination_rmse_deg(r.q[ok[keep]], q_true[keep][ok[keep]])
-    assert got < 1.05 * whole, (got, whole)
+    data, q_true, ok, rows = broad_holes(trial, 8)
+    s = fuse_settings("smoother")
+    whole = inclination_rmse_deg(fuse(data, s).q[ok], q_true[ok])
+    worst = {}
+    for seconds in (0.3, 1.0):
+        for k in rows:
+            keep = np.r_[0:k, k + int(round(seconds * data.rate_hz)):data.n]
+            r = fuse(keep_rows(data, keep), s)
+            worst[(seconds, round(float(data.t[k]), 1))] = inclination_rmse_deg(
+                r.q[ok[keep]], q_true[keep][ok[keep]])
+    assert max(worst.values()) < 1.2 * whole, (whole, worst)
 
 
 def keep_rows(data: ImuData, keep: np.ndarray) -> ImuData:

@@ -54,30 +54,58 @@ def hold_heading(q: np.ndarray, heading_rad: float) -> np.ndarray:
 def turning(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, seconds: float,
             gravity_mps2: float, disturbance_mps2: float, turn_rate_rad_s: float) -> bool:
     """Whether the first ``seconds`` of a stretch (``gyro`` with its bias removed) are a
-    coordinated turn (in :data:`TURN_WINDOW_S` windows, for half of them or more in a row),
-    as the quaternion filter's turn detector has it
-    (QuaternionFilterSettings.disturbance_mps2, turn_rate_dps): their specific force's mean
-    norm more than ``disturbance_mps2`` above ``gravity_mps2`` (the norm seen at rest) and
-    their mean rate about the accelerometer's mean direction (the vertical the accelerometer
-    shows) above ``turn_rate_rad_s``. In such a turn the accelerometer reads "level" (g/cos φ
-    along the body's z axis), and a tilt re-aligned from it is off by the bank angle (session
-    6, T6-20); a stretch that rotates with the norm at g (a pitch or roll manoeuvre) or
-    accelerates without turning is not one: its accelerometer, averaged in the gyro's frame
-    (:func:`imucal.algo.attitude.tilt.start_in_motion`), shows the vertical."""
+    coordinated turn: in :data:`TURN_WINDOW_S` windows, for half of them or more in a row,
+    (1) the quaternion filter's turn detector's condition
+    (QuaternionFilterSettings.disturbance_mps2, turn_rate_dps) — the specific force's mean
+    norm more than ``disturbance_mps2`` above ``gravity_mps2`` (the norm seen at rest) and the
+    mean rate about the accelerometer's mean direction (the vertical the accelerometer shows)
+    above ``turn_rate_rad_s`` — and (2) held steady, as a banked turn is: its rate varies
+    within the window by less (rms about the window's mean) than its rate about that
+    direction, that direction is within :data:`TURN_STEADY_DEG` of the previous window's
+    (the body holds its bank in the sensor's frame) and the rate about it turns the same way
+    as in the previous window (a turn does not reverse).
+
+    In such a turn the accelerometer reads "level" (g/cos φ along the body's z axis), and a
+    tilt re-aligned from it is off by the bank angle (session 6, T6-20); a stretch that
+    rotates with the norm at g (a pitch or roll manoeuvre) or accelerates without turning is
+    not one: its accelerometer, averaged in the gyro's frame
+    (:func:`imucal.algo.attitude.tilt.start_in_motion`), shows the vertical. Nor is a
+    hand-held fast rotation, which passes (1) window after window while its rate and axis
+    swing (session 7, T7-1; the smoother stepped over such gaps, BROAD trial 06 with a 0.3 s
+    hole at 86.7 s 0.606° → 5.37°): there the rate's spread in a window was 200–300 deg/s
+    against 4–135 about the vertical and the direction moved up to 96° from one window to the
+    next; at 120.7 s a hand turned it back and forth about the vertical at ±170–197 deg/s. The
+    simulated drones' turns: a spread under 24 deg/s, the direction moving under 14°, one
+    sense. Over 60 holes in each of BROAD's 10 trials (1) held in 0–54 of them, (1) and (2) in
+    none; the drones' (seeds 0–5, ``--gaps 10``) all 20 still pass."""
     n = max(1, int(np.searchsorted(t, t[0] + seconds)))
     w = max(1, int(np.searchsorted(t, t[0] + TURN_WINDOW_S)))
+    steady = math.cos(math.radians(TURN_STEADY_DEG))
     run = longest = 0
+    up_before, sense_before = None, 0.0
     for a in range(0, n, w):  # window by window: a turn lasts, a swing does not
         acc = np.asarray(accel[a:min(a + w, n)], float)
+        rate = np.asarray(gyro[a:min(a + w, n)], float)
         norm = float(np.linalg.norm(acc, axis=1).mean())
         m = acc.mean(axis=0)
         up = m / max(float(np.linalg.norm(m)), 1e-12)
-        about_up = abs(float(np.asarray(gyro[a:min(a + w, n)], float).mean(axis=0) @ up))
+        mean_rate = rate.mean(axis=0)
+        about_up = float(mean_rate @ up)
+        spread = math.sqrt(float(np.square(rate - mean_rate).sum(axis=1).mean()))
+        held = up_before is None or (float(up @ up_before) >= steady
+                                     and about_up * sense_before > 0.0)
+        up_before, sense_before = up, about_up
         run = run + 1 if norm - gravity_mps2 > disturbance_mps2 and \
-            about_up > turn_rate_rad_s else 0
+            abs(about_up) > turn_rate_rad_s and spread < abs(about_up) and held else 0
         longest = max(longest, run)
     return longest * TURN_WINDOW_S >= 0.5 * seconds
 
+
+TURN_STEADY_DEG = 15.0
+"""How far, degrees, the accelerometer's mean direction may move from one of
+:func:`turning`'s windows to the next in a coordinated turn: the simulated drones' turns
+(rotor vibration, position-hold wobbles) move it under 14°; a hand-held rotation's swings
+it by tens of degrees (BROAD trial 06 after its hole at 86.7 s: 38–96°, once 4°)."""
 
 TURN_WINDOW_S = 0.5
 """The windows :func:`turning` checks one by one: the quaternion filter's turn detector's
