@@ -500,3 +500,24 @@ def test_a_text_sketch_that_restarts_keeps_its_lines(tmp_path):
                                                          raw[:, [0, 1, 2, 4, 5, 6]])
     data = load_imu(path)
     assert np.all(np.diff(data.t) > 0) and data.dropped == 0
+
+
+def test_replay_plays_a_restart_on_the_joined_clock(tmp_path):
+    # the live replay's time axis and schedule: the device clock begins again at a restart, so
+    # the replay takes the runs joined on the host's clock (a 0.2 s gap, then on)
+    from imucal.live.replay import replay
+
+    counter, dev, log = restarted(300, [200], [0.2])
+    path = tmp_path / "r.mcap"
+    write(path, counter, dev, log, "blocks")
+    s = read_session(path, warn=False)
+    got: list[np.ndarray] = []
+
+    class View:
+        def offer(self, part, st, time_ns, truth_q=None) -> None:
+            got.append(np.asarray(time_ns))
+
+    st = replay(s, View(), speed=100.0)
+    t = (np.concatenate(got) - int(log[0])) * 1e-9
+    assert st.samples == 300 and st.dropped == 0 and np.all(np.diff(t) > 0)
+    assert t == pytest.approx(load_imu(path).t, abs=1e-6)

@@ -49,6 +49,10 @@ def replay(session: Session, view, speed: float = 1.0, stop: Callable[[], bool] 
         raise ImucalError(f"{session.path} holds no samples: nothing to replay")
     cfg = session.config
     dev = session.device_time_us.astype(np.int64)
+    if session.restarts:  # the device clock begins again: the runs joined on the host's
+        from imucal.io.imu_data import session_timebase
+
+        dev = np.round(session_timebase(session).t * 1e6).astype(np.int64)  # (docs/session-format.md)
     time_ns = int(session.log_time_ns[0]) + (dev - dev[0]) * 1000
     t_dev = schedule_s(dev)
     device_s = (dev - dev[0]) * 1e-6
