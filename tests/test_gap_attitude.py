@@ -28,6 +28,7 @@ from imucal.algo.attitude.gaps import (
 )
 from imucal.algo.attitude.quaternion_filter import QuaternionFilterSettings
 from imucal.analysis.fuse import (
+    SMOOTH_FILL_PIECES,
     SMOOTH_PIECE_MIN_ROWS,
     _rest_bias,
     fuse,
@@ -490,14 +491,36 @@ def test_a_dropout_every_second_after_a_still_start(flight, method):
 
 
 def test_smoother_holes_are_the_intervals_over_the_step_cap_up_to_the_fill_limit():
-    t = np.arange(100) * 0.005
-    t[40:] += 0.06   # a 65 ms interval: filled (12 periods)
-    t[70:] += 0.2    # a 205 ms one: a gap the smoother splits at
+    t = np.arange(400) * 0.005
+    t[40:] += 0.06   # a 65 ms interval: filled (13 periods)
+    t[70:] += 0.3    # a 305 ms one: a gap the smoother splits at
     t[90:] += 0.003  # an 8 ms one (under the step cap): stepped over, as before
+    t[300:] += 0.1   # a 105 ms one between stretches of 1.05 and 0.5 s
     rows, periods, where = smoother_holes(t, 200.0)
-    assert rows.tolist() == [40] and periods.tolist() == [13]
-    assert where[39] == 39 and where[40] == 52 and where[-1] == 111
+    assert rows.tolist() == [40, 300] and periods.tolist() == [13, 21]
+    assert where[39] == 39 and where[40] == 52 and where[299] == 311 and where[-1] == 431
     assert smoother_holes(np.arange(100) * 0.005, 200.0) is None
+    # only beside a stretch shorter than short_s: the first hole has 0.2 s before it; the
+    # last, 1.05 s before and 0.5 s after
+    assert smoother_holes(t, 200.0, short_s=0.1) is None
+    for short_s, filled in ((0.3, [40]), (0.6, [40, 300])):
+        h = smoother_holes(t, 200.0, short_s=short_s)
+        assert h is not None and h[0].tolist() == filled
+
+
+def test_a_hole_between_long_stretches_of_a_fast_rotation_is_not_filled():
+    """BROAD trial 06 with 25 samples (88 ms) missing at t = 98 s: a fast hand-held rotation
+    interpolated over them cost 0.608° → 0.659°; between stretches of more than 2τ each the
+    smoother runs each alone instead (0.608°, as before the holes were filled)."""
+    from conftest import broad_trial
+
+    data, _ = broad_trial(str(BROAD_06))
+    keep = np.r_[0:27999, 28024:data.n]
+    holed = keep_rows(data, keep)
+    assert smoother_holes(holed.t, holed.rate_hz, SMOOTH_FILL_PIECES * 3.0) is None
+    assert smoother_holes(holed.t, holed.rate_hz) is not None  # (it is one)
+    r = fuse(holed, fuse_settings("smoother"))
+    assert any("pieces" in n for n in r.notes) and not any("filled" in n for n in r.notes)
 
 
 def test_a_tiny_piece_between_two_gaps_hands_on_the_bias_before_it(flight):

@@ -483,7 +483,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
     settings = SmootherSettings(tau_s=s.tau_s, bias=_after_tempcal(
         data, QuaternionFilterSettings(gravity_mps2=g_rest), notes))
-    holes = smoother_holes(t, fs)
+    holes = smoother_holes(t, fs, SMOOTH_FILL_PIECES * s.tau_s)
     temp = data.temp
     if holes is None:
         q, bq, sigma, b_rest = _smoothed(g, a, t, fs, temp, settings, b_rest, b_first, notes,
@@ -506,25 +506,43 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                            data, b_rest, b_first is not None, rest_sigma)
 
 
-SMOOTH_FILL_MAX_S = 0.1
+SMOOTH_FILL_MAX_S = 0.25
 """The longest hole in the samples (an interval over :func:`step_cap`) the smoother fills by
-interpolation and runs across, s; a longer one splits it into pieces (:func:`_smooth_pieces`).
+linear interpolation and runs across, s, when a stretch beside it is short
+(:data:`SMOOTH_FILL_PIECES`); any other gap splits it into pieces (:func:`_smooth_pieces`).
 A dropout of a few samples every second (a USB-serial link's, findings R6-4: 12 samples every
 200) left pieces too short for any to learn the bias or the tilt, 4.9° where 2.1° without
-the dropouts; a rate interpolated over 0.1 s of a flight's manoeuvres is off by a fraction of
-a degree, which the accelerometer then corrects. BROAD trial 06's 0.32 s hole in a fast
-hand-held rotation is beyond it: stepped over, it cost 0.61° → 4.67°."""
+the dropouts. A rate interpolated over a quarter of a second of a flight's manoeuvres is off
+by a fraction of a degree, which the accelerometer then corrects: the simulator's dropouts (1
+to 50 samples, 0.25 s at 200 Hz) with ``--gaps 60`` on uncalibrated flights and drones, seeds
+2, 5, 6: 2.8–9.4° split, 1.6–4.0° filled (0.95–6.1° gap-free). In a fast hand-held rotation
+it is not (BROAD trial 06 with one 0.09 s hole between long stretches: 0.608° split, 0.659°
+filled; 0.32 s: 0.607° split, 2.94° filled), hence only beside a short stretch."""
+
+SMOOTH_FILL_PIECES = 2.0
+"""A hole is filled when the gap-free stretch before or after it is shorter than this many
+smoother time constants τ: too short to align and smooth alone (a 2nd-order low-pass settles
+in about 2τ); between longer stretches each is smoothed alone."""
 
 
-def smoother_holes(t: np.ndarray, rate_hz: float
+def smoother_holes(t: np.ndarray, rate_hz: float, short_s: float = math.inf,
+                   max_s: float | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The holes the smoother fills (:data:`SMOOTH_FILL_MAX_S`): the rows that follow them and
-    how many sample periods (the median interval) each spans (:func:`fill_holes`' arguments),
-    and where the samples are among the filled rows (N); None without one."""
+    """The holes the smoother fills: the intervals over :func:`step_cap` up to ``max_s``
+    (:data:`SMOOTH_FILL_MAX_S` when None) with a gap-free stretch shorter than ``short_s``
+    before or after them; the rows that follow them and how many sample periods (the median
+    interval) each spans (:func:`fill_holes`' arguments), and where the samples are among the
+    filled rows (N); None without one."""
     if len(t) < 3:
         return None
     dt = np.diff(t)
-    k = np.flatnonzero((dt > step_cap(rate_hz)) & (dt <= SMOOTH_FILL_MAX_S))
+    cap = step_cap(rate_hz)
+    k = np.flatnonzero((dt > cap) & (dt <= (SMOOTH_FILL_MAX_S if max_s is None else max_s)))
+    if len(k) and math.isfinite(short_s):
+        edges = np.concatenate([[0], np.flatnonzero(dt > cap) + 1, [len(t)]])
+        span = t[edges[1:] - 1] - t[edges[:-1]]  # each gap-free stretch's duration
+        at = np.searchsorted(edges, k + 1)  # the stretch that starts after the hole
+        k = k[(span[at] < short_s) | (span[at - 1] < short_s)]
     if not len(k):
         return None
     periods = np.maximum(np.rint(dt[k] / float(np.median(dt))), 1).astype(np.int64)
