@@ -1,6 +1,7 @@
 """Peak memory benchmark (issue 19 item 5): the peak RSS of every analysis command (report, drift,
 calibrate, fuse, tempcal; export and report -o x.csv of a still and of a moving recording for
-item 1) on a 1 kHz session, each in a fresh process,
+item 1; info, which only counts the ground truth: session 7, T7-8) on a 1 kHz session, each in a
+fresh process,
 against the bytes of the arrays the load decodes, measured on the loaded data: t, accel, gyro,
 temp (64 B per sample), and a simulated session's ground truth q and ω (56 B more).
 
@@ -125,6 +126,7 @@ def main() -> None:
             "tempcal": (s["warm"], [*py, "tempcal", str(s["warm"]), "-o",
                                     out("mem_tempcal.json")]),
             "export": (s["static"], [*py, "export", st, "-o", out("mem_export.csv")]),
+            "info": (s["static"], [*py, "info", st, "--json"]),
         }
 
     big = cases(sessions(a.samples, a.with_truth))

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imucal._memory import release
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import ImuData, from_session
@@ -61,7 +62,15 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                         temperature_c=None,
                         saturated_samples=0, possibly_clipped=False, clipping_warning=None)
             return info
-        return describe_session(path, from_session(session), session)
+        info = _session_info(path, session)
+        # the ground truth only counted (has_truth, its channel's messages, lost_messages: all
+        # in info already), never decoded into the samples' data; nor the host's log times
+        # when the time base does not join runs on them: info's peak is the read's, not the
+        # read's plus the decoded samples beside the truth (finding T7-8)
+        session = _lean(session)
+        release()
+        _add_data(info, from_session(session))
+        return info
     else:
         data = load_imu(path, units, selection)
         # a CSV cut short while being written (its last row dropped): said as a flight log's
@@ -84,6 +93,15 @@ def describe_session(path: str | Path, data: ImuData, session: Session) -> dict:
     info = _session_info(Path(path), session)
     _add_data(info, data)
     return info
+
+
+def _lean(session: Session) -> Session:
+    """The session without what :func:`_add_data` does not read: its ground truth, and its
+    host log times unless the device restarted (the runs are joined on them)."""
+    from dataclasses import replace
+
+    return replace(session, truth=None, log_time_ns=session.log_time_ns if session.restarts
+                   else np.empty(0, session.log_time_ns.dtype))
 
 
 def _session_info(path: Path, session: Session) -> dict:
