@@ -1048,6 +1048,8 @@ class _Reader:
             return None
         table = np.concatenate(self.index_table)
         table = table[np.argsort(table["offset"], kind="stable")]
+        if np.isin(table["cid"], list(self.summary_fixed_channels())).any():
+            return None  # per-sample channels: read by walking (no attempt to undo)
         if len(table) != len(self.indexed_offsets) \
                 or np.any(table["uncompressed"] > _MAX_CHUNK_BYTES) \
                 or np.any(table["mi_length"] > summary_start):
@@ -1061,6 +1063,20 @@ class _Reader:
             return None
         self.data_end = (pos, crc)
         return table
+
+    def summary_fixed_channels(self) -> set[int]:
+        """The ids of a verified summary's channels that are read as fixed-size records (the
+        per-sample layout's, ``/imu/data``): chunks of theirs are not read by the summary."""
+        ids = set()
+        for body in self.summary_channels:
+            try:
+                c = mr.parse_channel(body)
+            except (struct.error, ValueError):
+                continue
+            schema = self.schemas.get(c.schema_id)
+            if schema is not None and (schema.name, c.topic) in _FIXED_CHANNELS:
+                ids.add(c.id)
+        return ids
 
     def check_indexed(self, row: np.ndarray) -> None:
         """Raise :class:`_NotFast` unless the chunk record of the index entry ``row`` and the
@@ -1575,6 +1591,9 @@ class _NotFast(Exception):
     read again by walking it."""
 
 
+_FIXED_CHANNELS = {(ss.SAMPLE_SCHEMA, ss.SAMPLE_TOPIC), (ss.TRUTH_SCHEMA, ss.TRUTH_TOPIC),
+                   (ss.ROS_IMU_SCHEMA, ss.ROS_IMU_TOPIC)}
+"""(schema, topic) of the channels read as fixed-size records (:meth:`_Reader.on_channel`)."""
 _FAST = True
 """Read a sound block-layout file by its verified summary (:attr:`_Reader.fast`); tests turn
 it off to compare with the walk and the per-chunk decoding."""
