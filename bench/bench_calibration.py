@@ -261,57 +261,54 @@ def coverage(seeds: int) -> None:
 
 def gyro_coverage(seeds: int) -> None:
     """The gyro matrix' reported 1σ (``gyro.matrix_sigma``) against its error over simulated
-    multi-position captures, for the rotation fit with the capture's one bias (before) and
-    with each move's rest readings (now), against the three truths of
-    :func:`imucal.sim.truth.gyro_matrix_truth`."""
+    captures, for the rotation fit with the capture's one bias (before) and as calibrate makes
+    it now (each move's rest readings when they fit clearly better, ``REST_GAIN``), against the
+    three truths of :func:`imucal.sim.truth.gyro_matrix_truth`."""
     import tempfile
 
-    from imucal.algo.gyro_calibration import closed_turns, fit_gyro_rotations, gyro_bias
-    from imucal.analysis.calibrate import (
-        CalibrationSettings,
-        _rest_readings,
-        _transitions,
-        calibrate,
-    )
+    from imucal.algo.gyro_calibration import closed_turns, fit_gyro_rotations
+    from imucal.analysis.calibrate import CalibrationSettings, _transitions, calibrate
     from imucal.io.load import load_imu
     from imucal.sim.simulator import SimSettings, simulate
     from imucal.sim.truth import gyro_matrix_truth
 
-    err: dict[tuple[str, str], list] = {}
+    cases = [("multi-position, 14 poses × 2 s", dict(scenario="multi-position", poses=14,
+                                                    samples_per_pose=200), seeds),
+             ("hand-held, 10 poses × 2–4 s", dict(scenario="hand-held"), max(seeds // 2, 4))]
+    print("\ngyro matrix 1σ coverage: simulated captures (default noise, warm-up), 9 entries "
+          "each; a 1σ covers 68 %, 2σ 95 %")
+    print(f"{'case':32s} {'fit':9s} {'truth':7s} {'RMS error':>10s} {'mean 1σ':>9s} {'≤1σ':>5s} "
+          f"{'≤2σ':>5s} {'≤3σ':>5s} {'diag RMS':>9s}")
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in range(seeds):
-            p = Path(tmp) / "g.mcap"
-            sim = simulate(SimSettings(scenario="multi-position", seed=seed, poses=14,
-                                       samples_per_pose=200))
-            sim.write(p)
-            d = load_imu(p)
-            r = calibrate(d, CalibrationSettings(latitude_deg=50.45))
-            ups = [(iv.accel_mean - r.accel_bias) @ r.accel_matrix.T for iv in r.intervals]
-            ups = [u / np.linalg.norm(u) for u in ups]
-            trans, u0, u1 = _transitions(d, r.intervals, ups)
-            gb = gyro_bias([d.gyro[iv.start:iv.stop] for iv in r.intervals], ups, 50.45)
-            k = closed_turns(d.gyro, d.t, r.gyro_bias, trans, u0, u1)
-            fits = {"one bias": fit_gyro_rotations(d.gyro, d.t, r.gyro_bias, trans, u0, u1,
-                                                   turns=k),
-                    "rest readings": fit_gyro_rotations(
-                        d.gyro, d.t, r.gyro_bias, trans, u0, u1, turns=k,
-                        rest=_rest_readings(r.intervals, gb, trans))}
-            truth = gyro_matrix_truth(sim, r.accel_matrix)
-            for fname, f in fits.items():
-                for tname, m in truth.items():
-                    err.setdefault((fname, tname), []).append(
-                        ((f.matrix - m).ravel(), f.sigma))
-    print(f"\ngyro matrix 1σ coverage: {seeds} simulated multi-position captures, 14 poses × 2 s "
-          "(default noise, warm-up), 9 entries each; a 1σ covers 68 %, 2σ 95 %")
-    print(f"{'fit':14s} {'truth':8s} {'RMS error':>10s} {'mean 1σ':>9s} {'≤1σ':>6s} {'≤2σ':>6s} "
-          f"{'≤3σ':>6s} {'diag RMS':>9s}")
-    for (fname, tname), v in err.items():
-        e = np.array([x[0] for x in v])
-        sg = np.array([x[1] for x in v])
-        z = np.abs(e / sg)
-        diag = np.sqrt(np.mean(e[:, [0, 4, 8]] ** 2))
-        print(f"{fname:14s} {tname:8s} {np.sqrt(np.mean(e ** 2)):10.2e} {np.mean(sg):9.2e} "
-              f"{np.mean(z < 1):6.0%} {np.mean(z < 2):6.0%} {np.mean(z < 3):6.0%} {diag:9.2e}")
+        for label, kw, n in cases:
+            err: dict[tuple[str, str], list] = {}
+            for seed in range(n):
+                p = Path(tmp) / "g.mcap"
+                sim = simulate(SimSettings(seed=seed, **kw))
+                sim.write(p)
+                d = load_imu(p)
+                r = calibrate(d, CalibrationSettings(latitude_deg=50.45))
+                if r.gyro_matrix_sigma is None:
+                    continue
+                ups = [(iv.accel_mean - r.accel_bias) @ r.accel_matrix.T for iv in r.intervals]
+                ups = [u / np.linalg.norm(u) for u in ups]
+                trans, u0, u1 = _transitions(d, r.intervals, ups)
+                k = closed_turns(d.gyro, d.t, r.gyro_bias, trans, u0, u1)
+                one = fit_gyro_rotations(d.gyro, d.t, r.gyro_bias, trans, u0, u1, turns=k)
+                fits = {"one bias": (one.matrix, one.sigma),
+                        "now": (r.gyro_matrix, r.gyro_matrix_sigma)}
+                truth = gyro_matrix_truth(sim, r.accel_matrix)
+                for fname, (m_fit, sig) in fits.items():
+                    for tname, m in truth.items():
+                        err.setdefault((fname, tname), []).append(((m_fit - m).ravel(), sig))
+            for (fname, tname), v in err.items():
+                e = np.array([x[0] for x in v])
+                sg = np.array([x[1] for x in v])
+                z = np.abs(e / sg)
+                diag = np.sqrt(np.mean(e[:, [0, 4, 8]] ** 2))
+                print(f"{label:32s} {fname:9s} {tname:7s} {np.sqrt(np.mean(e ** 2)):10.2e} "
+                      f"{np.mean(sg):9.2e} {np.mean(z < 1):5.0%} {np.mean(z < 2):5.0%} "
+                      f"{np.mean(z < 3):5.0%} {diag:9.2e}")
     print("  sensor: the board's clock error (±0.1 % drawn) is in every turn the fit integrates "
           "and in no residual; frame: the calibrated accelerometer's own error turns the frame "
           "the up vectors are in (both in docs/conventions.md §3.3)")

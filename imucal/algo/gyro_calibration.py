@@ -54,7 +54,9 @@ class GyroBias:
     g_sensitivity: GSensitivity | None = None
     """The orientation-dependent part of the still readings, when the poses show one."""
     rest: np.ndarray | None = None
-    """I×3 clipped means of each interval as read (nothing removed), rad/s."""
+    """I×3 the gyro's reading at rest in each interval, for the rotation fit: the known
+    per-pose parts (Earth rate, G·a) plus the bias there, smoothed through the intervals as a
+    random walk (:func:`random_walk_smooth`; the clipped means as read without ``t_mid``)."""
     rest_sigma: np.ndarray | None = None
     """I×3 their 1σ (white noise), rad/s."""
 
@@ -171,6 +173,7 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
     earth_i = earth_rate_left_per_pose(ups, latitude_deg, heading_deg, len(w))
     earth2 = w @ earth_i
     wander2 = np.zeros(3)
+    q2_rest, noise_rest = np.zeros(3), sig_i ** 2 + earth_i
     if t_mid is not None and len(w) >= 4:
         o = np.argsort(np.asarray(t_mid, float))
         tt = np.asarray(t_mid, float)[o]
@@ -180,6 +183,9 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
         if span > 0:
             q2 = np.maximum(0.0, (dm ** 2 - expected).sum(axis=0)) / span
             wander2 = q2 * span / 3.0
+            tau2, q2_rest = residual_variogram(pose_means, np.asarray(t_mid, float),
+                                               noise_rest, len(w))
+            noise_rest = noise_rest + tau2
     elif len(w) >= 3:
         s2 = (w[:, None] * (pose_means - bias) ** 2).sum(axis=0) / (1.0 - (w ** 2).sum())
         wander2 = 2.0 * np.maximum(0.0, s2 - w @ sig_i ** 2 - earth2)
@@ -200,6 +206,8 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
                                               sig_i ** 2 + earth_i, n - 4)
                 tt = np.asarray(t_mid, float)
                 wander_g = q2 * float(tt.max() - tt.min()) / 3.0
+                q2_rest = np.where(acc, q2, q2_rest)
+                noise_rest = np.where(acc, sig_i ** 2 + earth_i + iid2, noise_rest)
             else:
                 s2 = (w[:, None] * (resid - w @ resid) ** 2).sum(axis=0) / (1.0 - (w ** 2).sum())
                 iid2 = np.maximum(0.0, s2 * n / (n - 4) - w @ sig_i ** 2 - earth2)
@@ -210,7 +218,45 @@ def gyro_bias(gyro_intervals: list[np.ndarray], ups: list[np.ndarray] | None,
             gs = None
     sigma = np.sqrt(white2 + earth2 + wander2)
     mode = "none" if latitude_deg is None else ("full" if heading_deg is not None else "vertical")
-    return GyroBias(bias, sigma, pose_means, mode, gs, np.array(raw), sig_i)
+    # each pose's rest reading for the rotation fit: what is known of it per pose (the Earth
+    # rate removed, G·a) plus the bias there, smoothed through the poses as a random walk
+    # with a per-pose scatter (:func:`residual_variogram`)
+    known = np.array(raw) - pose_means
+    varying = pose_means
+    if gs is not None:
+        tilt = f @ gs.matrix.T  # rows of axes not accepted are 0
+        known, varying = known + tilt, pose_means - tilt
+    rest = np.array(raw) if t_mid is None else known + random_walk_smooth(
+        varying, noise_rest, q2_rest, np.asarray(t_mid, float))
+    return GyroBias(bias, sigma, pose_means, mode, gs, rest, sig_i)
+
+
+def random_walk_smooth(y: np.ndarray, noise2: np.ndarray, q2: np.ndarray,
+                       t: np.ndarray) -> np.ndarray:
+    """The bias at each pose (n×3, rad/s) from its pose means ``y`` (n×3, measured with
+    variances ``noise2``, n×3) as a random walk of rate ``q2`` (3, rad²/s³) through the poses'
+    times ``t`` (n, s): a Kalman filter forward in time and the Rauch–Tung–Striebel smoother
+    back, per axis. Without a wander (q2 0) every pose gets the inverse-variance mean of all;
+    a wander large against the noise leaves each pose its own mean."""
+    o = np.argsort(t, kind="stable")
+    yy, rr, tt = np.asarray(y, float)[o], np.maximum(np.asarray(noise2, float)[o], 1e-30), t[o]
+    n = len(yy)
+    xf, pf, pp = np.empty_like(yy), np.empty_like(yy), np.empty_like(yy)
+    x, p = yy[0].copy(), rr[0].copy()
+    xf[0], pf[0], pp[0] = x, p, p
+    for k in range(1, n):
+        pk = p + q2 * max(float(tt[k] - tt[k - 1]), 0.0)
+        gain = pk / (pk + rr[k])
+        x = x + gain * (yy[k] - x)
+        p = (1.0 - gain) * pk
+        xf[k], pf[k], pp[k] = x, p, pk
+    xs = xf.copy()
+    for k in range(n - 2, -1, -1):
+        c = pf[k] / np.maximum(pp[k + 1], 1e-300)
+        xs[k] = xf[k] + c * (xs[k + 1] - xf[k])
+    out = np.empty_like(xs)
+    out[o] = xs
+    return out
 
 
 def residual_variogram(resid: np.ndarray, t_mid: np.ndarray, known2: np.ndarray,
@@ -364,15 +410,15 @@ def _ramp(tt: np.ndarray, starts: np.ndarray, ends: np.ndarray, move: np.ndarray
 
 @dataclass(frozen=True)
 class RestReadings:
-    """The still poses around the moves, for :func:`fit_gyro_rotations`: what the gyro read at
+    """The still poses around the moves, for :func:`fit_gyro_rotations`: what the gyro reads at
     rest just before and after each move — the bias, the Earth's rotation, a g-sensitivity and
-    a warming sensor's drift all in, as they are during the move. Over a move the fit takes off
-    the straight line in time from the reading before it to the one after. The capture's one
-    bias (:func:`gyro_bias`) misses there what the reading did since (a warming MPU-6050's
-    bias moves by up to 0.16 deg/s per °C, its random walk by 0.1–0.4 mrad/s over minutes) and
-    the Earth rate it holds, by 0.1–1 mrad/s: 0.3–3 mrad over a 3 s move, as much as the up
-    vectors' noise. On simulated captures (50 seeds, 14 poses × 2 s) the rest readings cut the
-    RMS error of M's entries by a third, 2.8 → 1.9 × 10⁻⁴ (bench/bench_calibration.py)."""
+    a warming sensor's drift all in, as they are during the move (:attr:`GyroBias.rest`). Over
+    a move the fit takes off the straight line in time from the reading before it to the one
+    after. The capture's one bias (:func:`gyro_bias`) misses there what the reading did since
+    (a warming MPU-6050's bias moves by up to 0.16 deg/s per °C, its random walk by 0.1–0.4
+    mrad/s over minutes) and the Earth rate it holds: 0.3–3 mrad over a 3 s move, as much as
+    the up vectors' noise (imucal/analysis/calibrate.py ``REST_GAIN`` says when it is used).
+    """
 
     pose: np.ndarray
     """n_moves×2 int: the still pose before and after each move (rows of ``mean``)."""

@@ -46,6 +46,14 @@ BLOCK_S = 0.25
 MIN_ROTATIONS = 8
 """Moves between poses needed to fit the gyro's nine matrix entries (each gives two equations)."""
 DEFAULT_LATITUDE_FOR_GRAVITY = 45.0
+REST_GAIN = 0.85
+"""The gyro's rotation fit takes each move's rest readings off (:class:`RestReadings`) when
+its residual is under this share of the fit with the capture's one bias, else that bias.
+Simulated multi-position captures (a warming, wandering bias) lower it to 0.34–0.98 of the
+one bias' and their matrix' RMS error from 2.8 to 2.1e-4 (50 seeds); hand-held ones, whose
+short holds with tremor make noisy rest readings, to no less than 0.90, and there the rest
+readings' smaller residual is no better matrix (7.9 → 8.2e-3 if taken): they keep the one
+bias (bench/bench_calibration.py --only gyro-coverage)."""
 
 
 @dataclass
@@ -373,10 +381,16 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
                          f"{MIN_ROTATIONS} or more moves from one still pose to the next")
         return gb, out
     turns = closed_turns(data.gyro, data.t, gb.bias, trans, u0, u1)
-    rest = _rest_readings(ivs, gb, trans)
-    gf = fit_gyro_rotations(data.gyro, data.t, gb.bias, trans, u0, u1, turns=turns,
-                            turn_closure_rad=math.radians(settings.turn_closure_deg),
-                            rest=rest)
+    rest: RestReadings | None = _rest_readings(ivs, gb, trans)
+    fits = [fit_gyro_rotations(data.gyro, data.t, gb.bias, trans, u0, u1, turns=turns,
+                               turn_closure_rad=math.radians(settings.turn_closure_deg),
+                               rest=r) for r in (rest, None)]
+    # what the moves are taken off: each move's rest readings when they leave the rotations
+    # clearly closer than the capture's one bias (REST_GAIN), else that bias — short holds
+    # with a hand's tremor give noisy rest readings, whose smaller residual is no better fit
+    gf = fits[0] if fits[0].residual_rms < REST_GAIN * fits[1].residual_rms else fits[1]
+    if gf is fits[1]:
+        rest = None
     if gf.residual_rms < gf.residual_rms_start and _plausible(gf.matrix) \
             and np.all(np.isfinite(gf.sigma)) and gf.sigma.max() < 0.02:
         n_turns = int((turns > 0).sum())
@@ -384,12 +398,15 @@ def _gyro_part(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray],
         out.update(matrix=gf.matrix, sigma=gf.sigma, residual=gf.residual_rms,
                    method=f"bias + scale/misalignment from {gf.transitions} rotations",
                    reason=f"{gf.transitions} rotations{with_turns} determine all nine entries "
-                          f"(largest 1σ {gf.sigma.max():.2g})")
+                          f"(largest 1σ {gf.sigma.max():.2g}; each move less "
+                          + ("the still readings around it)" if rest is not None
+                             else "the capture's one bias)"))
         if n_turns and gf.turn_closure_rad is not None:
             k = np.flatnonzero(turns > 0)
             sig = gf.turn_closure_sigma_rad
             out["closed_turns"] = [
-                _closed_turn_json(data, rest.mean[rest.pose[i]], gf.matrix, trans[i], u0[i],
+                _closed_turn_json(data, np.stack([gb.bias, gb.bias]) if rest is None
+                                  else rest.mean[rest.pose[i]], gf.matrix, trans[i], u0[i],
                                   int(turns[i]),
                                   float(c), None if sig is None else float(sig[j]),
                                   settings.turn_closure_deg)
