@@ -56,7 +56,7 @@ def import_cmd(
     them (the largest rounding error is printed). --ros-imu adds the standard
     sensor_msgs/msg/Imu channel /imu/data for ROS tools."""
     from imucal.io.output import atomic_output, check_outputs, refuse_existing
-    from imucal.logs.import_session import import_log
+    from imucal.logs.import_session import changes_text, import_log
 
     check_outputs({"-o": output}, [log], sessions=True)  # before the log is read: the error is the only line
     refuse_existing("-o", output, force)
@@ -85,8 +85,8 @@ def import_cmd(
         return
     status_console(output).print(
         f"[green]wrote[/] {output}: {res.samples:,} samples of {res.source} "
-        f"(±{res.accel_range_g} g, ±{res.gyro_range_dps} deg/s counts; rounding ≤ "
-        f"{res.max_error_accel_mps2:.2g} m/s², {res.max_error_gyro_rads:.2g} rad/s)"
+        f"(±{res.accel_range_g} g, ±{res.gyro_range_dps} deg/s counts; "
+        f"{changes_text(res.rounding, res.clamp, '.2g', 'rounding ≤ ')})"
         + (", with /imu/data" if ros_imu else ""))
 
 

@@ -38,6 +38,11 @@ class ImportResult:
     metadata: dict[str, str]
     warnings: list[str] = field(default_factory=list)
     """What the MPU-6050's int16 encoding could not hold (values clamped to its limits)."""
+    rounding: tuple[float, float] = (0.0, 0.0)
+    """The largest rounding of the values the ranges hold, accelerometer (m/s²) and gyro
+    (rad/s); ``max_error_*`` are the largest changes, clamps included."""
+    clamp: tuple[float | None, float | None] = (None, None)
+    """The largest change of a value clamped at the widest range, per sensor (None: none)."""
 
 
 def finest_range(peak: float, ranges: tuple[int, ...], scale) -> int:
@@ -93,6 +98,10 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str | 
         raw[:, 3] = np.clip(counts, -32768, 32767)
     err_a = float(np.abs(raw[:, 0:3] * sa - data.accel).max())
     err_g = float(np.abs(raw[:, 4:7] * sg - data.gyro).max())
+    (round_a, clamp_a), (round_g, clamp_g) = (
+        largest_changes(raw[:, 0:3] * sa, data.accel, 32767 * sa),
+        largest_changes(raw[:, 4:7] * sg, data.gyro, 32767 * sg))
+    rounding, clamp = (round_a, round_g), (clamp_a, clamp_g)
     info = data.log_info
     counter = counter_from_gaps(data.n, data.gaps)
     log_ns = (np.int64(info["t0_log_ns"]) + np.rint(data.t * 1e9).astype(np.int64)).astype(
@@ -104,8 +113,7 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str | 
         "source": data.source, "frame": info["frame"], "time_base": info["time_base"],
         "t0_log_s": f"{info['t0_log_s']:.6f}", "attitude": info["attitude"] or "",
         "temperature": "°C from the log" if data.temp is not None else NO_TEMPERATURE,
-        "quantisation": f"±{ar} g / ±{gr} deg/s counts; largest rounding {err_a:.3g} m/s², "
-                        f"{err_g:.3g} rad/s",
+        "quantisation": f"±{ar} g / ±{gr} deg/s counts; {changes_text(rounding, clamp)}",
         "samples": str(data.n), "gaps": str(len(data.gaps)),
     })
     if info["warnings"] or clamped:  # damage dropped (its samples are gaps), values clamped
@@ -120,4 +128,27 @@ def import_log(data, output: Path, *, ros_imu: bool = False, compression: str | 
                        layout=layout) as w:
         w.add_metadata(IMPORT_METADATA, meta)
         w.write_samples(raw, counter, dev_us, log_ns)
-    return ImportResult(output, data.n, ar, gr, err_a, err_g, data.source, meta, clamped)
+    return ImportResult(output, data.n, ar, gr, err_a, err_g, data.source, meta, clamped,
+                        rounding, clamp)
+
+
+def largest_changes(stored: np.ndarray, values: np.ndarray, limit: float
+                    ) -> tuple[float, float | None]:
+    """(largest rounding, largest change by the clamp or None) of the SI ``values`` stored as
+    ``stored`` (SI) in counts whose largest is ``limit`` (SI): a value beyond it is clamped, not
+    rounded (session 7, T7-12: a 25 g spike stored at 16 g was called "rounding ≤ 88 m/s²")."""
+    diff = np.abs(stored - values)
+    over = np.abs(values) > limit
+    rounded = diff[~over]
+    return (float(rounded.max()) if rounded.size else 0.0,
+            float(diff[over].max()) if over.any() else None)
+
+
+def changes_text(rounding: tuple[float, float], clamp: tuple[float | None, float | None],
+                 fmt: str = ".3g", rounding_word: str = "largest rounding ") -> str:
+    """"largest rounding 0.0003 m/s², 7e-05 rad/s", and for a sensor clamped at its widest
+    range "; clamped: largest change 88.1 m/s²"."""
+    text = (f"{rounding_word}{rounding[0]:{fmt}} m/s², {rounding[1]:{fmt}} rad/s")
+    parts = [f"{c:{fmt}} {u}" for c, u in zip(clamp, ("m/s²", "rad/s"), strict=True)
+             if c is not None]
+    return text + (f"; clamped: largest change {', '.join(parts)}" if parts else "")
