@@ -244,3 +244,17 @@ def test_the_estimate_is_the_pre_flight_bias_removed(method):
     shown = np.round(np.degrees(est), 4).tolist()
     assert f"gyro bias estimate: the pre-flight one it removed, constant: {shown}" in \
         proc.stdout, proc.stdout
+
+
+def test_sweeps_refusal_names_the_input(tmp_path):
+    """Session 7 T7-10: `sweep two.csv` (no truth, no rest) refused without naming the input,
+    which contract §3 asks of every error."""
+    from conftest import assert_one_line_error
+
+    full = tmp_path / "full.csv"
+    run_here("export", FLIGHT, "-o", full)
+    two = tmp_path / "two.csv"
+    two.write_text("".join(full.read_text().splitlines(keepends=True)[:3]))
+    proc = run_here("sweep", str(two), check=False)
+    assert_one_line_error(proc, f"{two}: too few quasi-static intervals after motion for the "
+                          "reference-free score; give --reference")

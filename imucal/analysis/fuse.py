@@ -1344,8 +1344,8 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
         held, scored = held_out(quasi_static(data), data.rate_hz)
         if scored.sum() < data.rate_hz:
             log = " (--reference log: the log's own attitude)" if data.log_info else ""
-            raise ImucalError("too few quasi-static intervals after motion for the "
-                              f"reference-free score; give --reference{log}")
+            raise ImucalError(f"{data.shown}: too few quasi-static intervals after motion "
+                              f"for the reference-free score; give --reference{log}")
 
         def evaluate(v: float) -> float:
             return reference_free_score(data, v, held, scored)
