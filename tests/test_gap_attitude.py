@@ -537,3 +537,51 @@ def test_a_tiny_piece_between_two_gaps_hands_on_the_bias_before_it(flight):
     whole = fuse(flight, fuse_settings("smoother"))
     assert np.allclose(np.degrees(r.bias[-1]), np.degrees(whole.bias[-1]), atol=0.1)
     assert rmse(r, holed.truth_q) < 1.15 * rmse(whole, flight.truth_q)
+
+
+def test_vqf_steps_over_a_long_gap_by_the_step_cap_only():
+    """Session 7, T7-9: every hole was filled whole, however long: a pause of 10⁶ s in a
+    200 Hz recording asked for 2·10⁸ rows. A hole is now filled over the step cap at most
+    (0.05 s: 10 periods at 200 Hz), as the other filters integrate a gap."""
+    from imucal.algo.attitude.vqf_wrapper import hole_rows
+
+    t = np.r_[np.arange(100) * 0.005, 1e6 + np.arange(100) * 0.005, 2e6 + np.arange(3) * 0.005]
+    rows, periods = hole_rows(t, 0.005)
+    np.testing.assert_array_equal(rows, [100, 200])
+    np.testing.assert_array_equal(periods, [10, 10])
+    short = np.r_[np.arange(10), 14 + np.arange(10)] * 0.005  # 5 periods: filled whole
+    np.testing.assert_array_equal(hole_rows(short, 0.005)[1], [5])
+
+
+@pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
+@pytest.mark.parametrize("method", ["vqf", "vqf-offline"])
+def test_vqf_across_a_long_hole_it_steps_over(method):
+    """Session 7, T7-9: BROAD trial 15 (fast translation: the accelerometer does not show the
+    tilt, so VQF steps over the gaps) with a 1 s hole at 60 % of its movement: the hole filled
+    by a straight line of rate and specific force, VQF integrated it as if measured, online
+    5.96° and offline 2.77° mean over 12 places (0.43°, 0.48° without the hole), 13.6° and
+    4.6° at worst (8.3°, 3.5° at the 4 places here); filled over the step cap only, under
+    2.2° and 1.3°."""
+    from imucal.analysis.fuse import inclination_rmse_deg
+
+    data, q_true, ok, rows = broad_holes("15", 4)
+    s = fuse_settings(method)
+    got = []
+    for k in rows:
+        keep = np.r_[0:k, k + int(round(data.rate_hz)):data.n]
+        r = fuse(keep_rows(data, keep), s)
+        assert not any("pieces" in n for n in r.notes)  # stepped over, not re-aligned
+        got.append(inclination_rmse_deg(r.q[ok[keep]], q_true[keep][ok[keep]]))
+    assert max(got) < (2.2 if method == "vqf" else 1.3), got
+
+
+@pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
+@pytest.mark.parametrize("method", ["vqf-offline", "smoother"])
+def test_a_method_run_in_pieces_does_not_say_it_steps_over(method):
+    """Session 7 (T7-1's addendum): offline VQF and the smoother, run in pieces after BROAD
+    trial 06's 0.3 s hole, said both "the filters step over the gaps" and "run in 2 pieces
+    between the gaps"; now only the second."""
+    data, _, _, rows = broad_holes("06", 1)
+    r = fuse(keep_rows(data, np.r_[0:rows[0], rows[0] + 86:data.n]), fuse_settings(method))
+    assert any("run in 2 pieces" in n for n in r.notes), r.notes
+    assert not any("step over" in n for n in r.notes), r.notes

@@ -387,7 +387,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                           f", not {type(s).__name__}")
     g, a, t, fs = data.gyro, data.accel, data.t, data.rate_hz
     if len(data.gaps) and s.method in ("vqf", "vqf-offline", "smoother", "compensation"):
-        notes = [f"{data.dropped} dropped samples: the filters step over the gaps"]
+        notes = [f"{data.dropped} dropped samples{STEPPED_OVER}"]
     else:
         notes = []
     if isinstance(s, (AccelFuse, GyroFuse, ComplementaryFuse)):
@@ -426,7 +426,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             r = _quaternion_pieces(g_in, a, t, fs, s.tau_s, q0, qs, b0, b0_sigma, data.temp,
                                    acc0, pieces)
             del g_in
-            notes.append(_pieces_note(len(pieces), fs))
+            _note_pieces(notes, len(pieces), fs)
             bq, sigma = (r.bias, r.bias_sigma) if bias_rows is None else \
                 (r.bias[bias_rows], r.bias_sigma[bias_rows])
             return _with_rest_bias(FuseResult("quaternion", r.q, bq, notes, sigma,
@@ -454,7 +454,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
         pieces = _realigned_pieces(data, _first_rest_bias(data))
         if len(pieces) > 1:
             q, bq, rest, sig, inner = _vqf_pieces(g, a, t, s.offline, b, pieces, bias_rows)
-            notes.append(_pieces_note(len(pieces), fs))
+            _note_pieces(notes, len(pieces), fs)
         else:
             q, bq, rest, sig = vqf_run(g, a, t, offline=s.offline, bias=b,  # (no N×3 g − b)
                                        sigma_rows=bias_rows)
@@ -584,7 +584,7 @@ def _smoothed(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float, temp: np.n
                               bias_rows=bias_rows)
     else:  # each gap-free piece alone, the bias carried across the gaps
         q, bq, sigma = _smooth_pieces(g_in, a, t, fs, settings, temp, pieces)
-        notes.append(_pieces_note(len(pieces), fs))
+        _note_pieces(notes, len(pieces), fs)
         if bias_rows is not None:
             bq, sigma = bq[bias_rows], sigma[bias_rows]
     del g_in
@@ -639,6 +639,19 @@ def _realigned_pieces(data: ImuData, bias: np.ndarray | None) -> list[slice]:
     # 4.9° re-aligned); without one, re-aligned after each gap (3 samples of every 20 kept,
     # no rest: 4.9° against 61°)
     return pieces if shows or (shows is None and bias is None) else [slice(0, data.n)]
+
+
+STEPPED_OVER = ": the filters step over the gaps"
+"""The end of fuse's note on a recording with dropped samples, which :func:`_note_pieces`
+takes back when the method runs in pieces instead (session 7: offline VQF said both "the
+filters step over the gaps" and "run in 2 pieces between the gaps")."""
+
+
+def _note_pieces(notes: list[str], count: int, fs: float) -> None:
+    """``notes`` of a method run in ``count`` pieces (:func:`_pieces_note`), in place: the
+    dropped samples' "step over the gaps" (:data:`STEPPED_OVER`) left out."""
+    notes[:] = [n for n in notes if not n.endswith(STEPPED_OVER)]
+    notes.append(_pieces_note(count, fs))
 
 
 def _pieces_note(count: int, fs: float) -> str:

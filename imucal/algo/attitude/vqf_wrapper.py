@@ -7,6 +7,7 @@ import numpy as np
 
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude.offline_vqf import offline_vqf
+from imucal.algo.timebase import step_cap
 from imucal.errors import ImucalError
 
 BLOCK = quat.BLOCK
@@ -24,17 +25,31 @@ def vqf_attitude(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bo
 
 
 def hole_rows(t: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """The short holes in regular samples of period ``ts``: for each interval that spans
-    two periods or more (round(dt/ts) ≥ 2: a dropped sample, not a jittering clock), the
-    rows that follow it and how many periods it spans; None without one. VQF steps by one
-    fixed period whatever the time stamps say, so a hole of ten samples (35 ms on BROAD's
-    285.7 Hz) was integrated as one period: nine periods of rotation lost, offline VQF
-    0.645° → 1.342° on BROAD trial 06 (session 6, T6-16)."""
+    """The holes in regular samples of period ``ts``: for each interval that spans two
+    periods or more (round(dt/ts) ≥ 2: a dropped sample, not a jittering clock), the rows
+    that follow it and how many periods VQF is to step over it — all of them up to
+    :func:`~imucal.algo.timebase.step_cap`, no more beyond (:func:`capped_periods`); None
+    without one. VQF steps by one fixed period whatever the time stamps say, so a hole of
+    ten samples (35 ms on BROAD's 285.7 Hz) was integrated as one period: nine periods of
+    rotation lost, offline VQF 0.645° → 1.342° on BROAD trial 06 (session 6, T6-16)."""
     if len(t) < 2 or not ts > 0:
         return None
     periods = np.rint(np.diff(t) / ts)
     k = np.flatnonzero(periods >= 2)
-    return None if not len(k) else (k + 1, periods[k].astype(np.int64))
+    return None if not len(k) else (k + 1, capped_periods(periods[k], ts))
+
+
+def capped_periods(periods: np.ndarray, ts: float) -> np.ndarray:
+    """``periods`` (the sample periods of ``ts`` s each hole spans), each at most those of
+    :func:`~imucal.algo.timebase.step_cap`: across a longer gap VQF integrates that much, as
+    the other filters integrate a sample's rate over at most the step cap. Filled whole, a
+    gap of a recording stepped over (a multirotor's, where the accelerometer does not show
+    the tilt) was a straight line of rate and specific force VQF integrated as if measured
+    (session 7, T7-9: BROAD trial 15 with a 1 s hole, offline VQF 0.48° → 2.24°, 14° in the
+    5 s before it), and its rows took memory in proportion to the gap (a pause of 10⁶ s in a
+    60 s drone recording: 2·10⁸ rows)."""
+    cap = max(2, int(round(step_cap(1.0 / ts) / ts)))
+    return np.minimum(np.asarray(periods), cap).astype(np.int64)
 
 
 def fill_holes(x: np.ndarray, rows: np.ndarray, periods: np.ndarray
@@ -63,8 +78,8 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
     rad/s, removed first; None: none). ``sigma_rows`` (ascending sample indices): the σ at
     those rows only; None: every sample. Online: a block of :data:`BLOCK` samples at a time;
     offline: :func:`~imucal.algo.attitude.offline_vqf.offline_vqf`, also a block at a time
-    (:func:`vqf_run_reference` is the package's one call on whole arrays). Holes of a few
-    samples are filled first (:func:`fill_holes`)."""
+    (:func:`vqf_run_reference` is the package's one call on whole arrays). Holes are filled
+    first (:func:`fill_holes`), over at most the step cap (:func:`hole_rows`)."""
     try:
         from vqf import VQF
     except ImportError:  # pragma: no cover - vqf is a dependency
