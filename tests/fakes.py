@@ -20,7 +20,11 @@ class FakeArduino(threading.Thread):
 
     def __init__(self, raw: np.ndarray, rate_hz: float = 1000.0, fault=None,
                  vanish_after: int | None = None, text: bool = False, who_am_i: int = 0x68,
-                 overflow_at: int | None = None, overflow_lost: int = 0):
+                 overflow_at: int | None = None, overflow_lost: int = 0,
+                 reset_after: int | None = None, reset_boot_s: float = 0.3):
+        """``reset_after``: after sending that many samples the board resets (a brown-out):
+        silent for ``reset_boot_s``, then back at its default configuration, not streaming,
+        its counter and clock at 0, deaf to commands while it boots."""
         super().__init__(daemon=True)
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
@@ -38,6 +42,9 @@ class FakeArduino(threading.Thread):
         self.sent = 0
         self.stop_flag = False
         self.commands: list[str] = []
+        self.reset_after = reset_after
+        self.reset_boot_s = reset_boot_s
+        self.booting_until = 0.0
 
     def _write(self, data: bytes) -> None:
         if self.fault is not None:
@@ -61,6 +68,8 @@ class FakeArduino(threading.Thread):
                 r, _, _ = select.select([self.master], [], [], 0.0)
                 if r:
                     buf += os.read(self.master, 1024)
+                    if time.monotonic() < self.booting_until:
+                        buf = b""  # the bootloader does not hear the host
                     while b"\n" in buf:
                         line, buf = buf.split(b"\n", 1)
                         self._command(line.decode())
@@ -70,6 +79,15 @@ class FakeArduino(threading.Thread):
                 k = min(batch, len(self.raw) - self.sent)
                 if self.vanish_after is not None and self.sent + k > self.vanish_after:
                     k = self.vanish_after - self.sent
+                if self.reset_after is not None and self.sent + k > self.reset_after:
+                    k = self.reset_after - self.sent
+                if k == 0:  # the reset: everything the firmware had is gone
+                    self.reset_after = None
+                    self.streaming = False
+                    self.cfg = (2, 250, 3, 9, 0x68)
+                    counter = t_us = 0
+                    self.booting_until = time.monotonic() + self.reset_boot_s
+                    continue
                 rows = self.raw[self.sent:self.sent + k]
                 if self.text:
                     out = "".join("a/g:\t" + "\t".join(str(int(v)) for v in

@@ -448,3 +448,24 @@ def test_duration_is_the_recording_s_own_time_whatever_the_speed(tmp_path, speed
     assert s.samples == 300 and s.dropped == 0
     span_s = (int(s.device_time_us[-1]) - int(s.device_time_us[0])) * 1e-6
     assert 2.9 < span_s < 3.0
+
+
+def test_a_board_that_resets_mid_capture_is_restarted_and_recorded_on(tmp_path):
+    """A brown-out: the imucal firmware comes back silent at its defaults, waiting for its
+    configuration. The source sends CFG and START again after a second of silence, and the
+    recording goes on as a second run (a restart: every sample kept, none counted as dropped)."""
+    raw = samples(3000, 9)
+    fake = FakeArduino(raw, 500.0, reset_after=1200, reset_boot_s=0.3)
+    fake.start()
+    src = SerialBinarySource(fake.port, 1_000_000, 4, 500, 2, 500.0)
+    path = tmp_path / "reset.mcap"
+    stats = cap.record(src, path, duration=None,
+                       stop=lambda: not fake.is_alive() and src.ser.in_waiting == 0)
+    fake.close()
+    s = read_session(path, warn=False)
+    assert np.array_equal(s.raw, raw)  # both runs, every sample
+    assert s.dropped == 0 and len(s.restarts) >= 1 and int(s.restarts[0]) == 1200
+    # asked again (more than once if the fake was slow to boot on a busy machine)
+    assert sum(c.startswith("CFG 4 500 2") for c in fake.commands) >= 2
+    words = " ".join(stats.events)
+    assert "no data from the firmware" in words and "answered again" in words

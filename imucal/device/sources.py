@@ -56,7 +56,16 @@ class _Unwrap32:
 
 
 class SerialBinarySource:
-    """The imucal firmware over a serial port (``port`` is a pyserial object or a path)."""
+    """The imucal firmware over a serial port (``port`` is a pyserial object or a path).
+
+    A board that resets mid-capture (a brown-out, the reset button, a watchdog) comes back
+    silent, waiting for its configuration: after :data:`SILENCE_S` without a byte the source
+    sends the configuration and START again (every :data:`SILENCE_S` while it stays silent), so
+    the recording goes on as a new run (the counter and the device clock start again at 0: a
+    restart, docs/session-format.md), and says so in the capture's events."""
+
+    SILENCE_S = 1.0
+    """No byte for this long while streaming: the board is taken to have reset."""
 
     def __init__(self, port, baud: int, accel_range_g: int, gyro_range_dps: int, dlpf: int,
                  rate_hz: float, address: int = mpu6050.DEFAULT_ADDRESS,
@@ -70,10 +79,11 @@ class SerialBinarySource:
         self.overflows = 0
         self.lost = 0
         div = mpu6050.divider_for_rate(rate_hz, dlpf)
+        self._start_lines = (f"CFG {accel_range_g} {gyro_range_dps} {dlpf} {div} {address}\n"
+                             .encode() + b"START\n")
         try:
             self.ser.reset_input_buffer()
-            self.ser.write(b"STOP\n" + f"CFG {accel_range_g} {gyro_range_dps} {dlpf} "
-                           f"{div} {address}\n".encode() + b"START\n")
+            self.ser.write(b"STOP\n" + self._start_lines)
             self.ser.flush()
         except (serial.SerialException, OSError) as exc:
             raise ImucalError(f"cannot write to {self.ser.port}: {exc}") from None
@@ -113,6 +123,8 @@ class SerialBinarySource:
         notes = [n for n in (chip.differs and f"the chip is an {chip.name}: {chip.differs}",
                              mpu6050.accel_repeat_note(reply.dlpf, reply.smplrt_div)) if n]
         self.config.note = "; ".join(notes)
+        self._heard = self._asked = time.monotonic()
+        self._silent_since: float | None = None
         if notes:
             self._pending.insert(0, Chunk(np.zeros((0, 7), np.int16), np.zeros(0, np.uint32),
                                           np.zeros(0, np.uint64), np.zeros(0, np.uint64), notes))
@@ -120,7 +132,19 @@ class SerialBinarySource:
     def _chunk(self, dec: sp.Decoded) -> Chunk:
         events = []
         for ftype, payload in dec.other:
-            if ftype == sp.T_STATUS:
+            if ftype == sp.T_CONFIG and getattr(self, "reply", None) is not None:
+                again = sp.ConfigReply.decode(payload)
+                if (again.accel_range_g, again.gyro_range_dps, again.dlpf, again.smplrt_div) != (
+                        self.reply.accel_range_g, self.reply.gyro_range_dps, self.reply.dlpf,
+                        self.reply.smplrt_div):
+                    events.append(
+                        "the firmware answered with another configuration "
+                        f"(±{again.accel_range_g} g, ±{again.gyro_range_dps} deg/s, DLPF "
+                        f"{again.dlpf}, divider {again.smplrt_div}) than the recording's "
+                        f"(±{self.reply.accel_range_g} g, ±{self.reply.gyro_range_dps} deg/s, "
+                        f"DLPF {self.reply.dlpf}, divider {self.reply.smplrt_div}): stop the "
+                        "capture, its samples from here on are not in the recorded ranges")
+            elif ftype == sp.T_STATUS:
                 st = sp.Status.decode(payload)
                 if st.fifo_overflows > self.overflows:
                     events.append(f"FIFO overflow on the device ({st.samples_lost} samples lost "
@@ -136,9 +160,39 @@ class SerialBinarySource:
         if self._pending:
             return self._pending.pop(0)
         data = _read_available(self.ser, timeout)
+        now = time.monotonic()
         if not data:
+            return self._if_silent(now)
+        self._heard = now
+        events = []
+        if self._silent_since is not None:
+            events.append(f"the firmware answered again after {now - self._silent_since:.1f} s "
+                          "of silence: recording on (a restart of the device's counter and "
+                          "clock is kept as a new run)")
+            self._silent_since = None
+        ch = self._chunk(self.decoder.feed(data))
+        ch.events[:0] = events
+        return ch
+
+    def _if_silent(self, now: float) -> Chunk | None:
+        """After :data:`SILENCE_S` without a byte: the configuration and START sent again
+        (a board that reset waits for them), with an event the first time."""
+        if now - self._heard < self.SILENCE_S or now - self._asked < self.SILENCE_S:
             return None
-        return self._chunk(self.decoder.feed(data))
+        self._asked = now
+        try:
+            self.ser.write(self._start_lines)
+            self.ser.flush()
+        except Exception as exc:  # noqa: BLE001 - pyserial raises several kinds when gone
+            raise DeviceGone(str(exc)) from None
+        if self._silent_since is not None:
+            return None
+        self._silent_since = self._heard
+        return Chunk(np.zeros((0, 7), np.int16), np.zeros(0, np.uint32), np.zeros(0, np.uint64),
+                     np.zeros(0, np.uint64),
+                     [f"no data from the firmware for {now - self._heard:.1f} s while streaming "
+                      "(the board reset or browned out?): sent its configuration and START "
+                      "again"])
 
     def close(self) -> None:
         try:
