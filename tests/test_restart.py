@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from imucal.device.capture import Recorder
-from imucal.device.sources import Chunk
+from imucal.device.sources import Chunk, SerialTextSource
 from imucal.io.load import load_imu, load_imu_and_session, load_session_counts
 from imucal.session.model import SensorConfig, Truth
 from imucal.session.reader import read_session, read_session_reference
@@ -521,3 +521,33 @@ def test_replay_plays_a_restart_on_the_joined_clock(tmp_path):
     t = (np.concatenate(got) - int(log[0])) * 1e-9
     assert st.samples == 300 and st.dropped == 0 and np.all(np.diff(t) > 0)
     assert t == pytest.approx(load_imu(path).t, abs=1e-6)
+
+
+@pytest.mark.parametrize("jump", [2, 80, 8000])
+def test_a_text_sketchs_sample_number_garbled_ahead_is_one_bad_line(tmp_path, jump):
+    """Finding T7-11: one garbled high digit of the sample number (seq + 8000, the lines around
+    it right) was taken as 8000 lost samples and every later line refused. A number that jumps
+    ahead and is followed by the old numbering is a corrupt line; a jump the next line continues
+    from is lines lost."""
+    rng = np.random.default_rng(11)
+    raw = rng.integers(-2000, 2000, (600, 7)).astype(np.int16)
+    seqs = list(range(600))
+    lost = set(range(400, 430))  # 30 lines really lost later on
+    lines = [f"{q}\t" + "\t".join(str(int(v)) for v in (*r[0:3], *r[4:7], 2000)) + "\r\n"
+             for q, r in zip(seqs, raw, strict=True) if q not in lost]
+    lines[200] = f"{200 + jump}\t" + lines[200].split("\t", 1)[1]  # sample 200's number garbled
+    src = SerialTextSource(TextPort("".join(lines).encode()), 115200, 2, 250, 100.0)
+    path = tmp_path / "text.mcap"
+    rec = Recorder(path, src.config)
+    while src.ser.in_waiting:
+        ch = src.read(0.0)
+        if ch is not None:
+            rec.add(ch)
+    tail = src.flush()
+    if tail is not None:
+        rec.add(tail)
+    rec.close()
+    s = read_session(path, warn=False)
+    kept = [q for q in seqs if q not in lost and q != 200]
+    assert s.counter.tolist() == kept  # the garbled line alone refused, every later one kept
+    assert s.dropped == 31 and src.bad_lines == 1 and not s.restarts

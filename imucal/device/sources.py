@@ -239,6 +239,9 @@ class SerialTextSource:
         self._prev: tuple[int, ...] | None = None
         self._last_seq: int | None = None
         self._restart: tuple[int, tuple[int, ...], tuple[int, int]] | None = None
+        self._jump: tuple[int, tuple[int, ...], tuple[int, int]] | None = None
+        """A line whose sample number jumps ahead, judged by the next line: lost lines when
+        the next continues from it, a garbled number when the next continues the old one."""
         """A line whose sample number went back: the sketch restarted if the next line goes on
         from it (a garbled digit does not), else it is refused."""
         self._restarted: set[tuple[int, int]] = set()
@@ -341,24 +344,42 @@ class SerialTextSource:
             return []
         if self.sequence:
             seq, v = v[0], v[1:]
-            cand, self._restart = self._restart, None
-            if cand is not None and seq == cand[0] + 1:  # the sketch restarted at cand
-                self._restarted.add((cand[0], cand[2][0]))
-                self._last_seq = cand[0]
-                out = self._accept(*cand)
-                self._last_seq = seq
-                return out + self._accept(seq, v, stamp)
-            if cand is not None:
-                self.bad_lines += 1
-            if self._last_seq is not None and not 0 < seq - self._last_seq <= 10_000:
-                if seq < self._last_seq:
-                    self._restart = (seq, v, stamp)  # judged by the next line
-                else:
+            kept: list[tuple[int, tuple[int, ...], tuple[int, int]]] = []
+            jump, self._jump = self._jump, None
+            if jump is not None:
+                last = self._last_seq if self._last_seq is not None else jump[0] - 1
+                if last < seq < jump[0]:  # the old numbering goes on: the jump was garbled
                     self.bad_lines += 1
-                return []
-            self._last_seq = seq
-            index = seq
+                else:  # lines were lost (or the next line does not tell): the jump holds
+                    self._last_seq = jump[0]
+                    kept = self._accept(*jump)
+            return kept + self._judge_sequence(seq, v, stamp)
         return self._accept(index, v, stamp)
+
+    def _judge_sequence(self, seq: int, v: tuple[int, ...], stamp: tuple[int, int]
+                        ) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:
+        """A line of a sketch that numbers its samples: a restart of the numbering and a jump
+        ahead are each judged by the line after them."""
+        cand, self._restart = self._restart, None
+        if cand is not None and seq == cand[0] + 1:  # the sketch restarted at cand
+            self._restarted.add((cand[0], cand[2][0]))
+            self._last_seq = cand[0]
+            out = self._accept(*cand)
+            self._last_seq = seq
+            return out + self._accept(seq, v, stamp)
+        if cand is not None:
+            self.bad_lines += 1
+        if self._last_seq is not None and not 0 < seq - self._last_seq <= 10_000:
+            if seq < self._last_seq:
+                self._restart = (seq, v, stamp)  # judged by the next line
+            else:
+                self.bad_lines += 1
+            return []
+        if self._last_seq is not None and seq - self._last_seq > 1:
+            self._jump = (seq, v, stamp)  # judged by the next line
+            return []
+        self._last_seq = seq
+        return self._accept(seq, v, stamp)
 
     def _accept(self, index: int, v: tuple[int, ...], stamp: tuple[int, int]
                 ) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:
@@ -385,11 +406,17 @@ class SerialTextSource:
                    for p, c, q in zip(prev, cur, nxt, strict=True))
 
     def flush(self) -> Chunk | None:
-        """The last line, held back for the neighbour check: accepted at the end."""
-        if self._held is None:
-            return None
-        held, self._held = self._held, None
-        return self._chunk([held], [])
+        """The last lines, held back for the neighbour checks: accepted at the end (a jump of
+        the sample number with nothing after it to judge it: taken as lines lost)."""
+        rows = []
+        if self._jump is not None:
+            jump, self._jump = self._jump, None
+            self._last_seq = jump[0]
+            rows = self._accept(*jump)
+        if self._held is not None:
+            held, self._held = self._held, None
+            rows.append(held)
+        return self._chunk(rows, []) if rows else None
 
     def close(self) -> None:
         try:
