@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +12,7 @@ import numpy as np
 from imucal._memory import release
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits
-from imucal.io.imu_data import ImuData, from_session
+from imucal.io.imu_data import ImuData, from_session, session_timebase
 from imucal.io.load import SESSION_TOPICS, check_options_apply, is_session_file, load_imu
 from imucal.io.output import check_input_file
 from imucal.logs import log_kind
@@ -69,7 +69,10 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         # read's plus the decoded samples beside the truth (finding T7-8)
         session = _lean(session)
         release()
-        _add_data(info, from_session(session))
+        tb = session_timebase(session)  # then the device times too are let go (8 B a sample)
+        session = replace(session, device_time_us=np.empty(0, session.device_time_us.dtype))
+        release()
+        _add_data(info, from_session(session, timebase=tb))
         return info
     else:
         data = load_imu(path, units, selection)
@@ -98,8 +101,6 @@ def describe_session(path: str | Path, data: ImuData, session: Session) -> dict:
 def _lean(session: Session) -> Session:
     """The session without what :func:`_add_data` does not read: its ground truth, and its
     host log times unless the device restarted (the runs are joined on them)."""
-    from dataclasses import replace
-
     return replace(session, truth=None, log_time_ns=session.log_time_ns if session.restarts
                    else np.empty(0, session.log_time_ns.dtype))
 
