@@ -23,9 +23,11 @@ from imucal.algo.attitude.complementary import (
     step_cap,
 )
 from imucal.algo.attitude.gaps import (
+    SWING_RATE_DPS,
     bias_random_walk_rad_s,
     carried_sigma,
     hold_heading,
+    swinging,
     turning,
     yaw_rad,
 )
@@ -451,7 +453,9 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                                data, b_rest, b_first is not None or rested, rest_sigma)
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings, s.method)
-        pieces = _realigned_pieces(data, _first_rest_bias(data))
+        # online VQF re-aligns a fresh filter slowly: BROAD 15's swings cost it more re-aligned
+        # (0.3 s holes: 3.01° mean) than stepped over (1.94°); offline VQF 1.12° → 0.58°
+        pieces = _realigned_pieces(data, _first_rest_bias(data), swing=s.offline)
         if len(pieces) > 1:
             q, bq, rest, sig, inner = _vqf_pieces(g, a, t, s.offline, b, pieces, bias_rows)
             _note_pieces(notes, len(pieces), fs)
@@ -619,14 +623,16 @@ def _first_rest_bias(data: ImuData) -> np.ndarray | None:
     return None if found is None else data.gyro[found[0]:found[1]].mean(axis=0)
 
 
-def _realigned_pieces(data: ImuData, bias: np.ndarray | None) -> list[slice]:
+def _realigned_pieces(data: ImuData, bias: np.ndarray | None, swing: bool = True
+                      ) -> list[slice]:
     """The pieces the quaternion filter and VQF run in (:func:`gap_pieces`), each after a gap
     re-aligned from the accelerometer — when the accelerometer shows the tilt
     (:func:`accelerometer_shows_rotation`, the gyro less ``bias``, the first rest's rate);
     else the whole recording, the filter's state carried over the gaps as before: a
     multirotor's accelerometer reads its thrust along the body's z in flight, and a filter
     re-aligned from it started 27° off and stayed so (simulated drone seed 1, --gaps 4:
-    quaternion 4.4° → 15.1°)."""
+    quaternion 4.4° → 15.1°) — except, with ``swing``, after a gap amid a swing
+    (:func:`swinging`, :data:`SWING_RATE_DPS`), which the filter could not step over anyway."""
     pieces = merge_short_pieces(gap_pieces(data.t, step_cap(data.rate_hz)),
                                 SMOOTH_PIECE_MIN_ROWS)  # (a few samples: stepped over)
     if len(pieces) == 1:
@@ -638,7 +644,18 @@ def _realigned_pieces(data: ImuData, bias: np.ndarray | None) -> list[slice]:
     # the state over the gaps (a dropout each second after a still start: 2.2° stepping over,
     # 4.9° re-aligned); without one, re-aligned after each gap (3 samples of every 20 kept,
     # no rest: 4.9° against 61°)
-    return pieces if shows or (shows is None and bias is None) else [slice(0, data.n)]
+    if shows or (shows is None and bias is None):
+        return pieces
+    if shows is None or not swing:
+        return [slice(0, data.n)]
+    # not shown: stepped over, but for the gaps amid a swing no integration can bridge
+    out: list[slice] = []
+    for p in pieces:
+        if out and not swinging(data.gyro, data.t, p.start, math.radians(SWING_RATE_DPS)):
+            out[-1] = slice(out[-1].start, p.stop)
+        else:
+            out.append(p)
+    return out
 
 
 STEPPED_OVER = ": the filters step over the gaps"

@@ -91,7 +91,7 @@ def turning(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, seconds: float,
         up = m / max(float(np.linalg.norm(m)), 1e-12)
         mean_rate = rate.mean(axis=0)
         about_up = float(mean_rate @ up)
-        spread = math.sqrt(float(np.square(rate - mean_rate).sum(axis=1).mean()))
+        spread = rate_spread(rate)
         held = up_before is None or (float(up @ up_before) >= steady
                                      and about_up * sense_before > 0.0)
         up_before, sense_before = up, about_up
@@ -114,3 +114,27 @@ half the stretch it looks at or more; a hand-held fast rotation's norm and axis 
 one to the next (BROAD trial 06 after its 0.32 s gap: 1 s at most, against 2.5 s for the
 simulated drone seed 3's turn at 19 s; the mean over 3 s passed both, and the smoother stepped
 over BROAD's gap: 0.61° → 4.67°)."""
+
+
+SWING_RATE_DPS = 50.0
+"""The gyro's rms spread about its mean, deg/s, in the 0.5 s (:data:`TURN_WINDOW_S`) before a
+gap and in those after it (:func:`swinging`), beyond which fuse's quaternion filter and
+offline VQF re-align after the gap even where the accelerometer does not show the tilt: a
+hand swinging the sensor (BROAD trial 15, fast translation: 70–220 deg/s at 12 places), whose
+rotation across a 0.3 s gap no filter integrates (quaternion 0.42° → 2.05° mean, 6.1° at
+worst, stepping over it); the simulated drones' flight: under 24 deg/s at every gap (seeds
+0–5, --gaps 10)."""
+
+
+def swinging(gyro: np.ndarray, t: np.ndarray, k: int, limit_rad_s: float) -> bool:
+    """Whether the gyro's rms spread about its mean exceeds ``limit_rad_s`` both in the
+    :data:`TURN_WINDOW_S` before row ``k`` (the first after a gap) and in that after it."""
+    a = int(np.searchsorted(t, t[k - 1] - TURN_WINDOW_S))
+    z = int(np.searchsorted(t, t[k] + TURN_WINDOW_S))
+    return all(len(w) > 1 and rate_spread(w) > limit_rad_s
+               for w in (np.asarray(gyro[a:k], float), np.asarray(gyro[k:z], float)))
+
+
+def rate_spread(rate: np.ndarray) -> float:
+    """The rms spread of ``rate`` (N×3) about its mean, in its unit."""
+    return math.sqrt(float(np.square(rate - rate.mean(axis=0)).sum(axis=1).mean()))
