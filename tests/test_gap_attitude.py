@@ -607,3 +607,17 @@ def test_a_gap_amid_a_swing_is_re_aligned_where_the_accelerometer_hides_the_tilt
         r = fuse(keep_rows(data, keep), s)
         got.append(inclination_rmse_deg(r.q[ok[keep]], q_true[keep][ok[keep]]))
     assert max(got) < 0.8, got
+
+
+def test_a_filter_that_steps_over_the_gaps_says_so(tmp_path):
+    """Session 7: where the accelerometer does not show the tilt (a multirotor) the quaternion
+    filter steps over the gaps, but said nothing of it, and the gap warning said it re-aligned
+    after each gap; now a note says it steps over and the warning says when it re-aligns."""
+    import imucal
+
+    path = tmp_path / "d.mcap"
+    simulate(SimSettings(scenario="drone", seed=3, duration_s=30.0, gaps=4)).write(path)
+    r = fuse(imucal.load(path), fuse_settings("quaternion"))
+    assert any("step over the gaps" in n for n in r.notes), r.notes
+    assert not any("pieces" in n for n in r.notes), r.notes
+    assert any("where the accelerometer shows the tilt" in w for w in r.warnings), r.warnings

@@ -276,12 +276,17 @@ GAP_AFTER = {
     "complementary": "the filter returns to the accelerometer's tilt within its time constant",
     "compensation": "the filter returns to the accelerometer's tilt within its time constant",
     "quaternion": "after each gap the filter re-aligns roll and pitch from the accelerometer "
-                  "and keeps its gyro bias; the heading is held across it",
+                  "and keeps its gyro bias, the heading held across it — where the "
+                  "accelerometer shows the tilt (not a multirotor's in flight: there it steps "
+                  "over the gaps keeping its state; the notes say which)",
     "smoother": "after each gap the smoother re-aligns roll and pitch from the accelerometer "
                 "(not in a coordinated turn, where it carries on across the gap) and keeps "
                 "its gyro bias; the heading is held across it",
 }
-"""What each method does after a gap (:func:`gap_warning`); VQF's as the quaternion filter's."""
+"""What each method does after a gap (:func:`gap_warning`); VQF's as the quaternion filter's.
+The quaternion filter's and VQF's depends on the recording (:func:`_realigned_pieces`), which
+the warning does not decide again: their notes say whether they ran in pieces (session 7:
+BROAD 15's warning said "re-aligns" where the filter had stepped over)."""
 
 
 def gap_warning(data: ImuData, method: str = "") -> str | None:
@@ -436,6 +441,8 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                                               bias_rows=bias_rows),
                                    data, b_rest, b_first is not None or bool(r.rest.any()),
                                    rest_sigma)
+        if len(data.gaps):  # stepped over (as VQF and the smoother say of theirs)
+            notes.insert(0, f"{data.dropped} dropped samples{STEPPED_OVER}")
         if bias_rows is None:
             r = run_quaternion_filter(g_in, a, t, q0, qs, b0=b0, b0_sigma=b0_sigma,
                                       temp=data.temp, acc0=acc0)
