@@ -283,6 +283,11 @@ def detect_intervals(data: ImuData, settings: CalibrationSettings, g: float) -> 
             return Detection(ivs, None, "pose annotations")
     rate = data.rate_hz
     window = _odd(settings.window_s * rate)
+    if window >= data.n and settings.window_s == DEFAULT_WINDOW_S:
+        raise ImucalError(
+            f"{data.n:,} samples over {max(data.t[-1] - data.t[0], 0.0):.3g} s are too short to "
+            "calibrate: record at least 6 poses held still for 2 s or more, each axis once up "
+            "and once down")
     if window >= data.n:
         raise ImucalError(
             f"--window {settings.window_s:g} s is longer than the recording "

@@ -196,14 +196,21 @@ def fuse_cmd(
                           "deg/s")
     elif result.bias is not None:
         b = np.degrees(np.atleast_2d(result.bias)[-1])
-        sig = "" if result.bias_sigma is None else \
-            f" ± {np.round(np.degrees(result.bias_sigma[-1]), 4).tolist()} (1σ)"
-        console.print(f"  gyro bias estimate at the end: {np.round(b, 4).tolist()}{sig} deg/s")
-    if dr is not None:
+        sd = None if result.bias_sigma is None else np.degrees(result.bias_sigma[-1])
+        sig = "" if sd is None else (
+            f" ± {np.round(sd, 4).tolist()} (1σ)" if np.all(np.isfinite(sd)) else
+            " (not learnt: σ unbounded)")
+        console.print(escape(f"  gyro bias estimate at the end: {np.round(b, 4).tolist()}{sig}"
+                             " deg/s"))
+    span_s = float(data.t[-1] - data.t[0]) if data.n else 0.0
+    if dr is not None and span_s < INFLIGHT_MIN_S:
+        console.print(f"  in-flight gyro drift: not computed ({span_s:.3g} s of data; it is a "
+                      f"mean over ≥ {INFLIGHT_MIN_S:g} s)")
+    elif dr is not None:
         # the gyro method integrates the gyro less its pre-flight bias: the figure is that
         # bias by construction, and says so (T6-10)
         console.print(f"  in-flight gyro drift (mean): "
-                      f"{np.round(np.degrees(dr.mean(axis=0)), 4).tolist()} deg/s"
+                      f"{escape(str(np.round(np.degrees(dr.mean(axis=0)), 4).tolist()))} deg/s"
                       + (" (by construction the pre-flight bias it removed, 0 without one: "
                          "it integrates the gyro less that bias)" if result.method == "gyro"
                          else ""))
@@ -213,6 +220,9 @@ def fuse_cmd(
         console.print(f"[green]wrote[/] {escape(str(output))}")
 
 
+INFLIGHT_MIN_S = 1.0
+"""The in-flight gyro drift is a mean of the gyro minus the implied rates: below this much data
+it is printed as not computed (--json still carries what was computed)."""
 PRE_FLIGHT_BIAS_METHODS = ("gyro", "complementary", "compensation")
 """The methods that learn no gyro bias of their own: their estimate is the pre-flight bias they
 subtracted (docs/conventions.md §3.5)."""
