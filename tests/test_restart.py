@@ -467,22 +467,9 @@ def test_a_lost_first_chunk_counts_its_own_dropouts(tmp_path):
     assert c.dropped == s.dropped and c.lost_before == s.lost_before
 
 
-def test_a_text_sketch_that_restarts_keeps_its_lines(tmp_path):
-    # an Arduino sketch printing its own sample number first, reset mid-capture: the number
-    # begins again; the source refused every line after it (a sequence going back), now the
-    # lines are a new run — a single garbled number (not followed by its successor) is still
-    # refused
-    from imucal.device.sources import SerialTextSource
-
-    rng = np.random.default_rng(4)
-    raw = rng.integers(-300, 300, (500, 7))
-    raw[:, 2] += 16384
-    seqs = [*range(300), *range(200)]
-    lines = [f"{q}\t" + "\t".join(str(int(v)) for v in (*r[0:3], *r[4:7], 2000)) + "\r\n"
-             for q, r in zip(seqs, raw, strict=True)]
-    lines.insert(150, "7\t" + lines[150].split("\t", 1)[1])  # one garbled sample number
+def _record_text(lines: list[str], path: Path):
+    """A text sketch's ``lines`` recorded as capture records them: (source, recorder)."""
     src = SerialTextSource(TextPort("".join(lines).encode()), 115200, 2, 250, 100.0)
-    path = tmp_path / "text.mcap"
     rec = Recorder(path, src.config)
     while src.ser.in_waiting:
         ch = src.read(0.0)
@@ -492,6 +479,23 @@ def test_a_text_sketch_that_restarts_keeps_its_lines(tmp_path):
     if tail is not None:
         rec.add(tail)
     rec.close()
+    return src, rec
+
+
+def test_a_text_sketch_that_restarts_keeps_its_lines(tmp_path):
+    # an Arduino sketch printing its own sample number first, reset mid-capture: the number
+    # begins again; the source refused every line after it (a sequence going back), now the
+    # lines are a new run — a single garbled number (not followed by its successor) is still
+    # refused
+    rng = np.random.default_rng(4)
+    raw = rng.integers(-300, 300, (500, 7))
+    raw[:, 2] += 16384
+    seqs = [*range(300), *range(200)]
+    lines = [f"{q}\t" + "\t".join(str(int(v)) for v in (*r[0:3], *r[4:7], 2000)) + "\r\n"
+             for q, r in zip(seqs, raw, strict=True)]
+    lines.insert(150, "7\t" + lines[150].split("\t", 1)[1])  # one garbled sample number
+    path = tmp_path / "text.mcap"
+    src, rec = _record_text(lines, path)
     assert rec.stats.samples == 500 and rec.stats.restarts == 1
     assert src.bad_lines == 1  # the garbled one
     s = read_session(path, warn=False)
@@ -536,17 +540,8 @@ def test_a_text_sketchs_sample_number_garbled_ahead_is_one_bad_line(tmp_path, ju
     lines = [f"{q}\t" + "\t".join(str(int(v)) for v in (*r[0:3], *r[4:7], 2000)) + "\r\n"
              for q, r in zip(seqs, raw, strict=True) if q not in lost]
     lines[200] = f"{200 + jump}\t" + lines[200].split("\t", 1)[1]  # sample 200's number garbled
-    src = SerialTextSource(TextPort("".join(lines).encode()), 115200, 2, 250, 100.0)
     path = tmp_path / "text.mcap"
-    rec = Recorder(path, src.config)
-    while src.ser.in_waiting:
-        ch = src.read(0.0)
-        if ch is not None:
-            rec.add(ch)
-    tail = src.flush()
-    if tail is not None:
-        rec.add(tail)
-    rec.close()
+    src, rec = _record_text(lines, path)
     s = read_session(path, warn=False)
     kept = [q for q in seqs if q not in lost and q != 200]
     assert s.counter.tolist() == kept  # the garbled line alone refused, every later one kept
