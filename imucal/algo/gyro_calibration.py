@@ -268,8 +268,6 @@ def residual_variogram(resid: np.ndarray, t_mid: np.ndarray, known2: np.ndarray,
     noise, Earth rate; ``dof``: the residuals' degrees of freedom, whose loss is scaled back).
     Consecutive increments alone read an independent per-pose scatter as a random walk and
     extrapolate it over the span (≈ √n times too wide)."""
-    from scipy.optimize import nnls
-
     n = len(resid)
     i, j = np.triu_indices(n, 1)
     dt = np.abs(t_mid[j] - t_mid[i])
@@ -278,9 +276,31 @@ def residual_variogram(resid: np.ndarray, t_mid: np.ndarray, known2: np.ndarray,
     for k in range(3):
         y = 0.5 * (resid[j, k] - resid[i, k]) ** 2 * n / max(dof, 1) \
             - 0.5 * (known2[i, k] + known2[j, k])
-        x, _ = nnls(a, y)
-        tau2[k], q2[k] = x
+        tau2[k], q2[k] = nnls_two(a, y)
     return tau2, q2
+
+
+def nnls_two(a: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """argmin ‖a·x − y‖ over x ≥ 0 for a two-column ``a``, exactly: the unconstrained solution
+    when it is non-negative, else the better of the two one-column fits (the optimum of a
+    two-variable problem lies on a face). scipy's ``nnls`` gives the same; importing
+    scipy.optimize alone costs 0.4 s of every ``calibrate`` (issue 19 item 3)."""
+    g = a.T @ a
+    c = a.T @ y
+    det = g[0, 0] * g[1, 1] - g[0, 1] * g[1, 0]
+    if det > 1e-12 * g[0, 0] * g[1, 1]:
+        x0 = (g[1, 1] * c[0] - g[0, 1] * c[1]) / det
+        x1 = (g[0, 0] * c[1] - g[1, 0] * c[0]) / det
+        if x0 >= 0 and x1 >= 0:
+            return float(x0), float(x1)
+    best, out = math.inf, (0.0, 0.0)
+    for col in (0, 1):
+        v = max(0.0, float(c[col] / g[col, col])) if g[col, col] > 0 else 0.0
+        x = (v, 0.0) if col == 0 else (0.0, v)
+        r = float(np.sum((a @ np.array(x) - y) ** 2))
+        if r < best:
+            best, out = r, x
+    return out
 
 
 def earth_rate_left_per_pose(ups: list[np.ndarray] | None, latitude_deg: float | None,
