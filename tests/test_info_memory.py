@@ -2,7 +2,7 @@
 its peak is the session read's, not the read's plus the decoded samples beside the truth
 (session 7, T7-8: 170 B per sample, more than export or drift), and what it reports is what the
 whole-session description gave. Peaks are each child process's peak RSS (tracemalloc counts
-buffers the reader allocates but never touches)."""
+buffers the reader allocates but never touches), from /proc/self/status' VmHWM."""
 
 import json
 import subprocess
@@ -16,7 +16,7 @@ from imucal.io.imu_data import from_session
 from imucal.session.reader import read_session
 
 CHILD = r"""
-import json, resource, sys, warnings
+import json, sys, warnings
 from imucal.analysis.info import _add_data, _session_info, describe
 from imucal.io.imu_data import from_session
 from imucal.session.reader import read_session
@@ -35,7 +35,11 @@ else:  # info as it was: the whole session, its truth too, and its data decoded 
     info = _session_info(path, s)
     _add_data(info, from_session(s))
     n = info["samples"]
-print(n, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+# VmHWM is this process image's own peak; ru_maxrss keeps the forking parent's RSS across
+# fork and exec (a pytest worker grown to 1 GB made all three children report that)
+hwm = next(int(line.split()[1]) for line in open("/proc/self/status")
+           if line.startswith("VmHWM:"))
+print(n, hwm * 1024)
 """
 
 
