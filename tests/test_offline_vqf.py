@@ -158,3 +158,25 @@ def test_plain_python_kernels_give_the_same_bits():
     out = subprocess.run([sys.executable, "-c", _PLAIN], capture_output=True, text=True,
                          timeout=600, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == [True, True, True, True, False]
+
+
+def test_smoother_zero_phase_with_offline_vqfs_bias_is_offline_vqf():
+    """The smoother's zero-phase estimate is offline VQF's scheme: run with offline VQF's own
+    bias trajectory (fuse's: the pre-flight bias removed first, added back) it gives offline
+    VQF's inclination within 0.01° at every sample of the sample flight (measured: 0.009° max
+    in the first second, 0.003° after 5 s, 0.0016° rms), so at blend weight 0 the smoother
+    differs from offline VQF by its bias trajectory only (bench/bench_smoother_blend.py).
+    Another low-pass time constant is off by far more (2.9 s instead of 3 s: 0.06° rms)."""
+    from imucal.algo import quaternion as quat
+    from imucal.algo.attitude.smoother import zero_phase
+
+    d = load_imu(ROOT / "sample_logs" / "flight.mcap")
+    r = fuse(d, fuse_settings("vqf-offline"))
+
+    def errors(tau_s):
+        return np.degrees(quat.inclination_error(
+            zero_phase(d.gyro, d.accel, d.t, d.rate_hz, r.bias, tau_s), r.q))
+
+    e = errors(3.0)
+    assert e.max() < 0.01 and np.sqrt(np.mean(e ** 2)) < 0.003
+    assert np.sqrt(np.mean(errors(2.9) ** 2)) > 0.03
