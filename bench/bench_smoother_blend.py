@@ -26,7 +26,10 @@ w > 0 by the blend too. Per trial this prints
     estimates and BROAD's truth are ≈ 0.7 samples (2.4 ms at 285.7 Hz) apart on 9 of the 10
     trials, which at the trials' rotation rates is most of every method's RMSE — the scoring's
     own error, common to all methods, that the blend weight is also judged by (a benchmark
-    figure only: nothing here is used by the smoother).
+    figure only: nothing here is used by the smoother). The gyro itself lags the optical
+    rate (the truth's central difference) by 1.2–1.3 samples on every trial (``gyro lag``,
+    the sub-sample shift that matches them best); the strapdown step to sample k takes that
+    sample's rate, half a sample early for a rate sampled at k, so the attitude lags by ≈ 0.7.
 
     python bench/bench_smoother_blend.py
 """
@@ -127,6 +130,26 @@ def _shifted_rmse_deg(up: np.ndarray, up_true: np.ndarray, ok: np.ndarray, shift
     return math.degrees(math.sqrt(float(np.mean(ang ** 2))))
 
 
+def _gyro_lag_samples(gyro: np.ndarray, q_true: np.ndarray, rate_hz: float) -> float:
+    """The shift s (samples, a tenth's resolution over ±2) that best matches the gyro at
+    i + s to the optical rate at i (the truth's central difference, in the sensor frame)."""
+    ok = np.all(np.isfinite(q_true), axis=1)
+    q = np.where(ok[:, None], q_true, [1.0, 0.0, 0.0, 0.0])
+    w = np.zeros_like(gyro)
+    w[1:-1] = quat.to_rotvec(quat.multiply(quat.conjugate(q[:-2]), q[2:])) * rate_hz / 2.0
+    good = np.zeros(len(q), bool)
+    good[3:-3] = (ok[:-2] & ok[1:-1] & ok[2:])[2:-2]
+    best, lag = math.inf, 0.0
+    for s in np.round(np.arange(-2.0, 2.001, 0.1), 1):
+        j = math.floor(s)
+        fr = s - j
+        g = (1.0 - fr) * np.roll(gyro, -j, axis=0) + fr * np.roll(gyro, -(j + 1), axis=0)
+        e = float(np.mean(np.sum((g[good] - w[good]) ** 2, axis=1)))
+        if e < best:
+            best, lag = e, float(s)
+    return lag
+
+
 def main() -> None:
     tau = sm.DEFAULT_SMOOTHER.tau_s
     head = (f"{'trial':26s} {'w':>5s} {'smoother':>8s} {'ratio':>7s} {'w=0':>7s} {'w=1':>7s} "
@@ -177,18 +200,19 @@ def main() -> None:
         shift = float(grid[int(np.argmin([_shifted_rmse_deg(ups["v"], up_true, ok, float(x))
                                           for x in grid]))])
         aligned.append((d.name, shift, {k: _shifted_rmse_deg(u, up_true, ok, shift)
-                                        for k, u in ups.items()}))
+                                        for k, u in ups.items()},
+                        _gyro_lag_samples(d.gyro, q_true, d.rate_hz)))
     print(f"mean: smoother {np.mean(means['smoother']):.4f}, offline VQF "
           f"{np.mean(means['vqf']):.4f}; smoother ≤ offline VQF on "
           f"{sum(x <= 1.0 for x in ratios)}/{len(ratios)} trials")
     print("\nagainst the truth moved by the offset (samples) that minimises offline VQF's RMSE")
     print(f"{'trial':26s} {'offset':>6s} {'smoother':>8s} {'ratio':>7s} {'w=0':>7s} {'w=1':>7s} "
-          f"{'vqf-off':>7s}")
-    for name, shift, rm in aligned:
+          f"{'vqf-off':>7s} {'gyro lag':>8s}")
+    for name, shift, rm, lag in aligned:
         print(f"{name[:26]:26s} {shift:+6.1f} {rm['s']:8.4f} {rm['s'] / rm['v']:7.4f} "
-              f"{rm['0']:7.4f} {rm['1']:7.4f} {rm['v']:7.4f}")
-    sm_a = [rm["s"] for _, _, rm in aligned]
-    vo_a = [rm["v"] for _, _, rm in aligned]
+              f"{rm['0']:7.4f} {rm['1']:7.4f} {rm['v']:7.4f} {lag:+8.1f}")
+    sm_a = [rm["s"] for _, _, rm, _ in aligned]
+    vo_a = [rm["v"] for _, _, rm, _ in aligned]
     print(f"mean: smoother {np.mean(sm_a):.4f}, offline VQF {np.mean(vo_a):.4f}; smoother ≤ "
           f"offline VQF on {sum(a <= b for a, b in zip(sm_a, vo_a, strict=True))}/{len(sm_a)}")
 
