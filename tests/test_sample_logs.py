@@ -32,8 +32,47 @@ def test_sample_log_is_reproducible(tmp_path, command):
     run_here(*args)
     a, b = read_session(shipped), read_session(tmp_path / "again.mcap")
     assert a.samples > 1000 and not a.truncated and a.truth is not None
+    # the sensor's counts are integers: equal bit for bit on any machine
     assert np.array_equal(a.raw, b.raw) and np.array_equal(a.counter, b.counter)
-    assert np.array_equal(a.truth.q, b.truth.q)
-    assert a.truth_params == b.truth_params
-    # bit for bit: a writer change that alters the file's bytes must regenerate the logs
-    assert shipped.read_bytes() == (tmp_path / "again.mcap").read_bytes()
+    assert np.array_equal(a.device_time_us, b.device_time_us)
+    assert np.array_equal(a.log_time_ns, b.log_time_ns)
+    assert a.config == b.config
+    assert _close([vars(p) for p in a.poses], [vars(p) for p in b.poses])
+    # metadata minus imucal.truth, whose floats are truth_params' (compared below)
+    assert {k: v for k, v in a.metadata.items() if k != "imucal.truth"} == {
+        k: v for k, v in b.metadata.items() if k != "imucal.truth"}
+    # the simulator's truth is floating point made by numpy/scipy: another numpy release (the
+    # venv is built afresh from PyPI) may round it 1 ulp apart, so equal to 1e-12, not bit for bit
+    assert np.array_equal(a.truth.counter, b.truth.counter)
+    assert np.allclose(a.truth.q, b.truth.q, rtol=0, atol=1e-12)
+    assert np.allclose(a.truth.omega, b.truth.omega, rtol=0, atol=1e-12)
+    assert _close(a.truth_params, b.truth_params)
+    # the writer's layout: a writer change that alters it must regenerate the logs
+    assert _layout(shipped) == _layout(tmp_path / "again.mcap")
+
+
+def _close(x: object, y: object) -> bool:
+    """Equal structure and strings, floats equal to 1e-12 relative."""
+    if isinstance(x, dict) and isinstance(y, dict):
+        return x.keys() == y.keys() and all(_close(x[k], y[k]) for k in x)
+    if isinstance(x, (list, tuple)) and isinstance(y, (list, tuple)):
+        return len(x) == len(y) and all(_close(p, q) for p, q in zip(x, y, strict=True))
+    if isinstance(x, float) or isinstance(y, float):
+        return isinstance(x, (int, float)) and isinstance(y, (int, float)) and bool(
+            np.isclose(x, y, rtol=1e-12, atol=1e-15))
+    return x == y
+
+
+def _layout(path: Path) -> tuple:
+    """The file's schemas, channels, message counts per channel, chunk count and compression."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        s = make_reader(f).get_summary()
+    assert s is not None and s.statistics is not None
+    schemas = sorted((x.name, x.encoding, x.data) for x in s.schemas.values())
+    channels = sorted((c.topic, c.message_encoding, tuple(sorted(c.metadata.items())))
+                      for c in s.channels.values())
+    counts = sorted((s.channels[k].topic, n) for k, n in s.statistics.channel_message_counts.items())
+    chunks = [(c.compression, c.message_start_time, c.message_end_time) for c in s.chunk_indexes]
+    return schemas, channels, counts, chunks
