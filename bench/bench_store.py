@@ -186,7 +186,7 @@ def run(p, pq):
     chunks = [mr.parse_chunk_index(src.read(body, ln)) for op, body, ln
               in mr.iter_records(src, start, src.size - 8 - mr.FOOTER_SIZE)
               if op == mr.OP_CHUNK_INDEX]
-    fields, head = ss.SAMPLE_BLOCK2_FIELDS, ss.MESSAGE_HEADER_SIZE
+    fields, head = ss.SAMPLE_BLOCK3_FIELDS, ss.MESSAGE_HEADER_SIZE
     sizes = [ss.block_samples(fields, mr._U64.unpack_from(src.read(off + 9 + 16, 8))[0] - head)
              for off, _ in chunks]
     n = sum(sizes)
@@ -202,12 +202,12 @@ def run(p, pq):
         data = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
         cols = ss.decode_block(fields, memoryview(data)[head:])
         a, b = starts[i], starts[i] + sizes[i]
-        out["counter"][a:b] = cols["counter"]
+        np.add(cols["counter_offset"], cols["counter_base"], out=out["counter"][a:b],
+               casting="unsafe")
         np.add(cols["device_time_offset_us"], cols["device_time_base_us"],
                out=out["device_time_us"][a:b])
         np.add(cols["log_time_offset_ns"], cols["log_time_base_ns"], out=out["log_time"][a:b])
-        for j, name in enumerate(ss.RAW_COLUMNS):
-            out["raw"][a:b, j] = cols[name]
+        out["raw"][a:b] = cols["counts"]  # revision 3: the counts row by row
     with ThreadPoolExecutor(2) as pool:
         list(pool.map(one, range(len(chunks))))
     src.close()

@@ -10,11 +10,14 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mcap.reader import make_reader
 from test_store import assert_same_session, random_samples
 
 from imucal.errors import ImucalError
 from imucal.session import reader as rd
 from imucal.session import records as mr
+from imucal.session import schema as ss
+from imucal.session import writer
 from imucal.session.model import Pose, SensorConfig
 from imucal.session.reader import read_session, read_session_reference
 from imucal.session.writer import SessionWriter
@@ -81,11 +84,17 @@ def _same(a, b) -> None:
     (None, 9001, 40_000, False),     # chunks of several LZ4 blocks
     (None, None, 30_000, True),      # blocks cut short where the host clock steps
 ])
+@pytest.mark.parametrize("revision", [3, 2])
 def test_read_by_the_summary_equals_the_per_chunk_decoding(tmp_path, monkeypatch, compression,
-                                                           chunk_samples, n, steps):
+                                                           chunk_samples, n, steps, revision):
+    """The summary path, the planned path and the general path read the same arrays, byte for
+    byte, as the mcap library's reference decoding: the block revision imucal writes (3) and
+    the one it wrote before (2)."""
     path = tmp_path / "b.mcap"
+    monkeypatch.setattr(writer, "SAMPLE_BLOCK_REVISION", revision)
     raw, counter, dev, log, q, omega = _write(path, n, compression=compression,
                                               chunk_samples=chunk_samples, steps=steps)
+    monkeypatch.undo()
     fast, fast_warn, used = _read(path, monkeypatch, True)
     assert used, "a sound block file is read by its summary"
     chunked, chunked_warn, used_slow = _read(path, monkeypatch, False)
@@ -97,6 +106,13 @@ def test_read_by_the_summary_equals_the_per_chunk_decoding(tmp_path, monkeypatch
     assert np.array_equal(fast.device_time_us, dev) and np.array_equal(fast.log_time_ns, log)
     assert np.array_equal(fast.truth.q, q) and np.array_equal(fast.truth.omega, omega)
     assert len(fast.poses) == len(range(0, n, 3 * 7777))
+    slow = read_session_reference(path)
+    for name, got in (("raw", fast.raw), ("counter", fast.counter),
+                      ("device_time_us", fast.device_time_us), ("log_time", fast.log_time_ns)):
+        assert got.dtype == slow[name].dtype and got.tobytes() == slow[name].tobytes(), name
+    with open(path, "rb") as f:  # the schema of the revision written
+        schemas = {s.name for s in make_reader(f).get_summary().schemas.values()}
+    assert {3: ss.SAMPLE_BLOCK3_SCHEMA, 2: ss.SAMPLE_BLOCK2_SCHEMA}[revision] in schemas
 
 
 def test_revision_1_blocks_read_by_the_summary(tmp_path, monkeypatch):
@@ -196,19 +212,23 @@ def _rewrite_with_mcap_ros2(src: Path, dst: Path, change) -> int:
     return len(msgs)
 
 
+@pytest.mark.parametrize("revision", [3, 2])
 @pytest.mark.parametrize("what", ["short", "empty"])
-def test_a_malformed_block_message_loses_only_itself(tmp_path, monkeypatch, what):
+def test_a_malformed_block_message_loses_only_itself(tmp_path, monkeypatch, what, revision):
     """Finding R6-7: another writer's file with several block messages in one chunk, one of
-    them malformed (an array one element short, or every array empty): the sound blocks before
-    and after it are read, its samples are counted as dropped and lost, and the warning says
-    what is wrong with it."""
+    them malformed (an array one element short — one sample's counts in revision 3 —, or every
+    array empty): the sound blocks before and after it are read, its samples are counted as
+    dropped and lost, and the warning says what is wrong with it."""
     src = tmp_path / "src.mcap"
+    monkeypatch.setattr(writer, "SAMPLE_BLOCK_REVISION", revision)
     raw, counter, dev, log, _q, _omega = _write(src, 12_000, truth=False)
+    monkeypatch.undo()
+    short = "counts" if revision == 3 else "accel_x"
 
     def change(i, fields):
         if i == 2:
             if what == "short":
-                fields["accel_x"] = fields["accel_x"][:-1]
+                fields[short] = fields[short][: -7 if revision == 3 else -1]
             else:
                 fields = {k: ([] if isinstance(v, list) else v) for k, v in fields.items()}
         return fields
@@ -225,7 +245,10 @@ def test_a_malformed_block_message_loses_only_itself(tmp_path, monkeypatch, what
         assert s.dropped == 2048 and s.lost_messages == {"/imu/raw": 2048}
         assert len(warn) == 1 and "5 of its 6 records recovered" in warn[0]
         assert "message of sequence 4,096 is not laid out as its schema" in warn[0]
-        if what == "short":
+        if what == "short" and revision == 3:
+            assert ("counts has 14,329 elements (7 per sample, 14,336 for 2,048 samples), "
+                    "device_time_offset_us 2,048") in warn[0]
+        elif what == "short":
             assert "accel_x has 2,047 elements, device_time_offset_us 2,048" in warn[0]
         assert "lost 2,048 samples" in warn[0] and "ValueError" not in warn[0]
 

@@ -70,9 +70,11 @@ class Blocks:
             ch = mr.parse_chunk(memoryview(self.data)[a + 9 : b])
             rec = mr.decompress(ch.data, ch.compression, ch.uncompressed_size)
             cid = int.from_bytes(rec[9:11], "little")
-            fields = {1: ss.SAMPLE_BLOCK2_FIELDS, 2: ss.TRUTH_BLOCK_FIELDS}.get(cid)
+            fields = {1: ss.SAMPLE_BLOCK3_FIELDS, 2: ss.TRUTH_BLOCK_FIELDS}.get(cid)
             cols = ss.decode_block(fields, rec[ss.MESSAGE_HEADER_SIZE:]) if fields else None
-            self.chunks.append((a, b, cid, None if cols is None else cols["counter"].copy()))
+            counter = None if cols is None else cols["counter"].copy() if cid == 2 else \
+                (cols["counter_offset"] + cols["counter_base"]).astype(np.uint32)
+            self.chunks.append((a, b, cid, counter))
         self.first_chunk = self.chunks[0][0]
         self.summary = next((a for k, a, _b in self.records if k == "data end"), len(self.data))
 

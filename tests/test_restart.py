@@ -267,7 +267,8 @@ def test_drift_and_calibrate_across_a_restart(sim_dir, tmp_path):
 def test_blocks_end_where_an_offset_would_step_back(tmp_path):
     # the block layout keeps device and log times as a base plus uint32 offsets: a block must
     # end before a time steps back below its base (the device clock at a restart; the host's
-    # clock set back) — the counter is kept whole and may step back anywhere
+    # clock set back); revision 3 keeps the counter as a base plus uint16 offsets (modulo 2³²),
+    # so a block ends where the counter steps back or jumps by more than 65,535
     n = 3000
     counter = np.arange(n, dtype=np.uint32)
     dev = (np.arange(n) * 10_000 + 5).astype(np.uint64)
@@ -282,7 +283,18 @@ def test_blocks_end_where_an_offset_would_step_back(tmp_path):
     assert np.array_equal(ref["device_time_us"], dev) and np.array_equal(ref["log_time"], log)
     rows = np.zeros(n, _SAMPLE_COLUMNS)
     rows["counter"], rows["device_time_us"], rows["log_time"] = counter, dev, log
-    assert _block_length(rows[900:1300]) == 400  # the counter back at 1000: no cut
+    # the counter back at 1000: revision 3 keeps it as a base plus uint16 offsets, so the block
+    # ends there; revision 2 kept it whole (no cut)
+    assert _block_length(rows[900:1300]) == 100
+    assert _block_length(rows[900:1300], revision=2) == 400
+    jump = rows[:300].copy()
+    jump["counter"][299] = 65_535  # 65,535 after the first (dropped samples): still fits
+    assert _block_length(jump) == 300
+    jump["counter"][299] = 65_536  # 65,536 after the first: a new block
+    assert _block_length(jump) == 299
+    wrap = rows[:300].copy()
+    wrap["counter"] += np.uint32((1 << 32) - 100)  # the counter wraps 100 samples in: no cut
+    assert _block_length(wrap) == 300
     assert _block_length(rows[1600:1900]) == 100  # the device clock back at 1700
     assert _block_length(rows[2200:2400]) == 100  # the host's clock back at 2300
 

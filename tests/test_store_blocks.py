@@ -84,37 +84,56 @@ def test_block_layout_reads_as_the_per_sample_one(tmp_path, monkeypatch, compres
     assert np.array_equal(slow["device_time_us"], dev) and np.array_equal(slow["log_time"], log)
     assert fast.compression == ("lz4" if compression is None else compression)
     sample = next(c for c in fast.channels if c["topic"] == ss.SAMPLE_BLOCK_TOPIC)
-    assert sample["samples"] == 30_001 and sample["schema"] == ss.SAMPLE_BLOCK2_SCHEMA
+    assert sample["samples"] == 30_001 and sample["schema"] == ss.SAMPLE_BLOCK3_SCHEMA
 
 
-def test_every_block_message_decodes_with_other_readers(tmp_path):
+def _decoded_block(m) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(raw N×7, counter, device time, log time) of a sample block message as another reader
+    decodes it (mcap_ros2, rosbags), by the schema's comments (docs/session-format.md)."""
+    if hasattr(m, "counts"):  # revision 3
+        k = len(m.counter_offset)
+        raw = np.asarray(m.counts, np.int16).reshape(k, 7)
+        counter = ((int(m.counter_base) + np.asarray(m.counter_offset, np.int64))
+                   % (1 << 32)).astype(np.uint32)
+    else:
+        raw = np.array([m.accel_x, m.accel_y, m.accel_z, m.temperature, m.gyro_x, m.gyro_y,
+                        m.gyro_z], np.int16).T
+        counter = np.asarray(m.counter, np.uint32)
+    dev = np.uint64(m.device_time_base_us) + np.asarray(m.device_time_offset_us, np.uint64)
+    log = np.uint64(m.log_time_base_ns) + np.asarray(m.log_time_offset_ns, np.uint64)
+    return raw, counter, dev, log
+
+
+@pytest.mark.parametrize("revision", [3, 2])
+def test_every_block_message_decodes_with_other_readers(tmp_path, monkeypatch, revision):
     """The mcap library (with mcap_ros2) and rosbags (ROS 2's Python reader) decode every
-    message from its ros2msg schema: odd and even sample counts (CDR padding between the int16
-    arrays), the MCAP log time being the first sample's and the sequence its index."""
+    message from its ros2msg schema: odd and even sample counts (CDR padding between the
+    arrays), the MCAP log time being the first sample's and the sequence its index; revision 3
+    (the counts row by row, the counter as a base plus offsets) and revision 2 alike."""
     from mcap_ros2.decoder import DecoderFactory
     from rosbags.highlevel import AnyReader
 
+    from imucal.session import writer
+
+    monkeypatch.setattr(writer, "SAMPLE_BLOCK_REVISION", revision)
     _, blocks, (raw, counter, dev, log, q, omega) = write_both(tmp_path, 9_999, piece=777,
                                                                chunk_samples=2049, ros_imu=True)
+    monkeypatch.undo()
     got = {ss.SAMPLE_BLOCK_TOPIC: 0, ss.TRUTH_BLOCK_TOPIC: 0, ss.ROS_IMU_TOPIC: 0}
     with open(blocks, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _sch, ch, message, m in reader.iter_decoded_messages():
+        for sch, ch, message, m in reader.iter_decoded_messages():
             i = got.get(ch.topic)
             if ch.topic == ss.SAMPLE_BLOCK_TOPIC:
-                k = len(m.counter)
+                assert sch.name == {3: ss.SAMPLE_BLOCK3_SCHEMA, 2: ss.SAMPLE_BLOCK2_SCHEMA}[revision]
+                m_raw, m_counter, m_dev, m_log = _decoded_block(m)
+                k = len(m_counter)
                 assert message.log_time == log[i] and message.sequence == i
-                cols = [m.accel_x, m.accel_y, m.accel_z, m.temperature, m.gyro_x, m.gyro_y,
-                        m.gyro_z]
-                assert np.array_equal(np.array(cols, np.int16).T, raw[i : i + k])
-                assert np.array_equal(np.array(m.counter, np.uint32), counter[i : i + k])
+                assert np.array_equal(m_raw, raw[i : i + k])
+                assert np.array_equal(m_counter, counter[i : i + k])
                 assert m.device_time_base_us == dev[i] and m.log_time_base_ns == log[i]
-                assert np.array_equal(m.device_time_base_us
-                                      + np.array(m.device_time_offset_us, np.uint64),
-                                      dev[i : i + k])
-                assert np.array_equal(m.log_time_base_ns
-                                      + np.array(m.log_time_offset_ns, np.uint64),
-                                      log[i : i + k])
+                assert np.array_equal(m_dev, dev[i : i + k])
+                assert np.array_equal(m_log, log[i : i + k])
             elif ch.topic == ss.TRUTH_BLOCK_TOPIC:
                 k = len(m.counter)
                 assert np.array_equal(np.array([m.qw, m.qx, m.qy, m.qz]).T, q[i : i + k])
@@ -132,10 +151,13 @@ def test_every_block_message_decodes_with_other_readers(tmp_path):
             m = reader.deserialize(data, conn.msgtype)
             if conn.topic == ss.SAMPLE_BLOCK_TOPIC:
                 i = counts.get(conn.topic, 0)
-                assert np.array_equal(m.gyro_z, raw[i : i + len(m.counter), 6])
-                assert np.array_equal(m.log_time_base_ns + m.log_time_offset_ns.astype(np.uint64),
-                                      log[i : i + len(m.counter)])
-                counts[conn.topic] = i + len(m.counter)
+                m_raw, m_counter, m_dev, m_log = _decoded_block(m)
+                k = len(m_counter)
+                assert np.array_equal(m_raw, raw[i : i + k])
+                assert np.array_equal(m_counter, counter[i : i + k])
+                assert np.array_equal(m_dev, dev[i : i + k])
+                assert np.array_equal(m_log, log[i : i + k])
+                counts[conn.topic] = i + k
     assert counts == {ss.SAMPLE_BLOCK_TOPIC: 9_999}
 
 
@@ -155,7 +177,7 @@ def test_block_chunks_follow_the_one_second_rule(tmp_path):
                 assert ci.compression == "lz4"
                 assert len(ci.message_index_offsets) == 1
             for _s, _c, message in make_reader(open(path, "rb")).iter_messages():
-                n = ss.block_samples(ss.SAMPLE_BLOCK2_FIELDS, len(message.data))
+                n = ss.block_samples(ss.SAMPLE_BLOCK3_FIELDS, len(message.data))
                 sizes.append(n)
         assert sizes[:-1] == [want] * (len(sizes) - 1) and sum(sizes) == 10_000
 
@@ -174,18 +196,27 @@ def test_write_session_converts_a_session_between_layouts(tmp_path, flight_sessi
     assert (tmp_path / "blocks.mcap").stat().st_size < 0.55 * (tmp_path / "samples.mcap").stat().st_size
 
 
-@pytest.mark.parametrize("fields", [ss.SAMPLE_BLOCK2_FIELDS, ss.SAMPLE_BLOCK_FIELDS,
-                                    ss.TRUTH_BLOCK_FIELDS], ids=["raw2", "raw1", "truth"])
+@pytest.mark.parametrize("fields", [ss.SAMPLE_BLOCK3_FIELDS, ss.SAMPLE_BLOCK2_FIELDS,
+                                    ss.SAMPLE_BLOCK_FIELDS, ss.TRUTH_BLOCK_FIELDS],
+                         ids=["raw3", "raw2", "raw1", "truth"])
 @pytest.mark.parametrize("n", [1, 2, 3, 2047, 2048, 2049])
 def test_block_payload_sizes_name_their_sample_count(n, fields):
     """A block's size gives its sample count (how the reader plans a chunk's rows before
-    decompressing it), and decoding inverts encoding (revision 2's bases are scalars)."""
+    decompressing it), and decoding inverts encoding (revision 2's and 3's bases are scalars,
+    revision 3's counts n × 7)."""
     rng = np.random.default_rng(n)
-    cols = {name: rng.integers(0, 1000, 1 if dt[0] not in "<>|=" else n).astype(dt)
+    cols = {name: rng.integers(0, 1000, (n, ss.sequence_width(dt)) if dt[0] == "(" else
+                               n if ss.is_sequence(dt) else 1).astype(np.dtype(dt).base)
             for name, dt in fields}
-    payload = ss.encode_block(fields, {k: v[0] if len(v) == 1 and k.endswith(("_us", "_ns"))
-                                       and "base" in k else v for k, v in cols.items()})
+    payload = ss.encode_block(fields, {k: v[0] if not ss.is_sequence(dt) else v
+                                       for (k, v), (_k, dt) in zip(cols.items(), fields,
+                                                                   strict=True)})
     assert ss.block_samples(fields, len(payload)) == n
+    if fields is ss.SAMPLE_BLOCK3_FIELDS:  # the counts row by row: 7 × n elements
+        layout, _size = ss.block_layout(fields, n)
+        length_at, at = next((la, a) for name, la, a, _d in layout if name == "counts")
+        assert int.from_bytes(payload[length_at : length_at + 4], "little") == 7 * n
+        assert payload[at : at + 14 * n] == cols["counts"].astype("<i2").tobytes()
     back = ss.decode_block(fields, payload)
     assert back is not None and all(np.array_equal(back[k], v) for k, v in cols.items())
     assert ss.decode_block(fields, payload[:-2]) is None
@@ -252,6 +283,27 @@ def test_blocks_end_where_a_time_offset_would_not_fit(tmp_path):
             assert (dev[nxt] < dev[a] or dev[nxt] - dev[a] > ss.OFFSET_LIMIT
                     or log[nxt] < log[a] or log[nxt] - log[a] > ss.OFFSET_LIMIT
                     or e - a == w.chunk_samples)
+
+
+def test_revision_2_blocks_still_read(tmp_path, monkeypatch):
+    """Sessions written with block revision 2 (each count its own array, the counter whole:
+    the layout imucal wrote until revision 3) read as before, on every path, and as the mcap
+    library's reference decoding reads them."""
+    from imucal.session import writer
+
+    monkeypatch.setattr(writer, "SAMPLE_BLOCK_REVISION", 2)
+    per_sample, blocks, (raw, counter, dev, log, q, omega) = write_both(tmp_path, 20_001)
+    monkeypatch.undo()
+    (fast, fast_warn), (general, general_warn) = _read_both(blocks, monkeypatch)
+    assert not fast_warn and not general_warn
+    assert_same_session(fast, general)
+    sample = next(c for c in fast.channels if c["topic"] == ss.SAMPLE_BLOCK_TOPIC)
+    assert sample["schema"] == ss.SAMPLE_BLOCK2_SCHEMA
+    same_data(fast, read_session(per_sample))
+    assert np.array_equal(fast.raw, raw) and np.array_equal(fast.counter, counter)
+    slow = read_session_reference(blocks)
+    assert np.array_equal(slow["raw"], raw) and np.array_equal(slow["counter"], counter)
+    assert np.array_equal(slow["device_time_us"], dev) and np.array_equal(slow["log_time"], log)
 
 
 def test_revision_1_blocks_still_read(tmp_path, monkeypatch):

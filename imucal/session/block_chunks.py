@@ -137,7 +137,10 @@ class BlockKind:
     fields: tuple[tuple[str, str], ...]
     truth: bool
     offsets: bool
-    """Times as a base plus offsets (revision 2), not whole (revision 1)."""
+    """Times as a base plus offsets (revisions 2 and 3), not whole (revision 1)."""
+    revision: int = 0
+    """The sample block's revision (0 for truth): in 3 the counter too is a base plus offsets
+    and the counts are stored row by row, so each chunk's go to the output in one copy."""
 
 
 class Buffers:
@@ -179,12 +182,13 @@ def chunk_dtype(fields: tuple[tuple[str, str], ...], n: int, stride: int) -> np.
     formats: list = ["u1", "<u8", "<u2", "<u4", "<u8", "<u4"]
     offsets = [0, 1, 9, 11, 15, head]
     layout, _size = ss.block_layout(fields, n)
-    for name, length_at, at, dtype in layout:
+    for (name, length_at, at, dtype), (_name, dt) in zip(layout, fields, strict=True):
         if length_at >= 0:
             names.append("n_" + name)
             formats.append("<u4")
             offsets.append(head + length_at)
-            formats.append((dtype, (n,)))
+            w = ss.sequence_width(dt)
+            formats.append((dtype, (n, w) if dt[0] == "(" else (n,)))
         else:
             formats.append(dtype)
         names.append(name)
@@ -348,8 +352,8 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
     ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == size - _HEAD)
     ok &= (rec["channel_id"] == cid) & (rec["encap"] == ss.CDR_LE_HEADER)
     for name, dt in kind.fields:
-        if dt[0] in "<>|=":
-            ok &= rec["n_" + name] == n
+        if ss.is_sequence(dt):
+            ok &= rec["n_" + name] == n * ss.sequence_width(dt)
     if not ok.all():
         return False
     a, b = start, start + k * n
@@ -357,6 +361,14 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
     def rows(name: str, *shape: int) -> np.ndarray:
         return dest[name][a:b].reshape(k, n, *shape)
 
+    if kind.revision == 3:  # bases plus offsets, and the counts of each chunk in one copy
+        np.add(rec["counter_offset"], rec["counter_base"][:, None], out=rows("counter"),
+               casting="unsafe")  # uint32: modulo 2**32
+        for name, base, off in (("device_time_us", "device_time_base_us", "device_time_offset_us"),
+                                ("log_time", "log_time_base_ns", "log_time_offset_ns")):
+            np.add(rec[off], rec[base][:, None], out=rows(name))
+        rows("raw", 7)[...] = rec["counts"]
+        return True
     rows("counter")[...] = rec["counter"]
     if kind.truth:
         q, omega = rows("q", 4), rows("omega", 3)

@@ -140,7 +140,7 @@ class _Sink:
                     log_time: int) -> None:
         """Append one block message's samples (its decoded arrays, :func:`ss.decode_block`),
         on the main thread; ``seq`` is its sequence number, its first sample's index."""
-        k = len(columns["counter"])
+        k = _samples_of(columns)
         self.messages += 1
         if not k:
             return
@@ -176,6 +176,12 @@ def _row_bytes(a: np.ndarray) -> np.ndarray:
     return a.view(f"V{a.shape[1] * a.dtype.itemsize}")[:, 0]
 
 
+def _samples_of(columns: dict[str, np.ndarray]) -> int:
+    """The samples of one block message's decoded arrays (:func:`ss.decode_block`): its
+    counter's, or in revision 3 its counter offsets'."""
+    return len(columns["counter"] if "counter" in columns else columns["counter_offset"])
+
+
 class _BlockChannel:
     """A block-layout channel (docs/session-format.md, "The block layout"): one message per
     chunk holds a run of samples, each field an array; read into the same fields as the
@@ -185,13 +191,16 @@ class _BlockChannel:
         self.fields = ss.BLOCK_FIELDS[schema]
         self.topic, self.per_sample_topic = ss.BLOCK_OF[schema]
         self.truth = schema == ss.TRUTH_BLOCK_SCHEMA
-        self.offsets = schema == ss.SAMPLE_BLOCK2_SCHEMA
-        """Times as a base plus offsets (revision 2), not whole (revision 1)."""
+        self.revision = ss.SAMPLE_BLOCK_REVISIONS.get(schema, 0)
+        """The sample block's revision (0 for truth): 3 the times and counter as a base plus
+        offsets and the counts row by row, 2 the times as a base plus offsets, 1 whole."""
+        self.offsets = self.revision >= 2
+        """Times as a base plus offsets (revisions 2 and 3), not whole (revision 1)."""
         self.spec = _TRUTH_FIELDS if self.truth else _SAMPLE_FIELDS
         """The fields it is read into: the per-sample channel's."""
         self.sink = _Sink(self.spec, None)
         self.sample_bytes = sum(np.dtype(dt).itemsize for _n, dt in self.fields
-                                if dt[0] in "<>|=")
+                                if ss.is_sequence(dt))
 
     def samples_in(self, chunk_size: int) -> int | None:
         """The samples of a chunk of ``chunk_size`` uncompressed bytes holding one block
@@ -202,6 +211,16 @@ class _BlockChannel:
              start: int) -> None:
         """Copy a block's arrays into rows ``start``… of the output fields ``dest`` (each
         column once, straight into its place)."""
+        if self.revision == 3:  # bases plus offsets; the counts row by row, as kept
+            stop = start + _samples_of(columns)
+            np.add(columns["counter_offset"], columns["counter_base"],
+                   out=dest["counter"][start:stop], casting="unsafe")
+            np.add(columns["device_time_offset_us"], columns["device_time_base_us"],
+                   out=dest["device_time_us"][start:stop])
+            np.add(columns["log_time_offset_ns"], columns["log_time_base_ns"],
+                   out=dest["log_time"][start:stop])
+            dest["raw"][start:stop] = columns["counts"]
+            return
         stop = start + len(columns["counter"])
         dest["counter"][start:stop] = columns["counter"]
         if self.truth:
@@ -233,7 +252,7 @@ class _BlockChannel:
             raise ValueError("not a whole message record")
         payload = memoryview(record)[ss.MESSAGE_HEADER_SIZE:]
         columns = ss.decode_block(self.fields, payload)
-        if columns is None or not len(columns["counter"]):  # a block holds samples, never 0
+        if columns is None or not _samples_of(columns):  # a block holds samples, never 0
             why = "it holds no samples" if columns is not None else \
                 ss.block_problem(self.fields, payload) or "malformed"
             raise _BadBlock(f"the {self.topic} message of sequence {seq:,} is not laid out as "
@@ -1124,7 +1143,8 @@ class _Reader:
             total[c], counts[c] = int(n[rows].sum()), rows
             out[c] = {f: np.empty((total[c], *shape), dt)
                       for f, (dt, shape) in self.blocks[c].sink.spec.items()}
-        kinds = {c: bc.BlockKind(b.fields, b.truth, b.offsets) for c, b in self.blocks.items()}
+        kinds = {c: bc.BlockKind(b.fields, b.truth, b.offsets, b.revision)
+                 for c, b in self.blocks.items()}
         work = bc.groups(table, block, n, start, _FAST_GROUP_BYTES)
         seqs = np.zeros(len(table), np.int64)
         taken = itertools.count()
@@ -1363,7 +1383,7 @@ class _Reader:
             columns, seq, t, cid = block.decode(data)
         except ValueError:
             return False
-        if cid != c.cid or len(columns["counter"]) != c.n:
+        if cid != c.cid or _samples_of(columns) != c.n:
             return False
         block.copy(columns, t, dest, c.start)
         return (c.n, seq, seq + c.n - 1, None, 1)
@@ -2407,6 +2427,14 @@ def read_session_reference(path: str | Path) -> dict[str, np.ndarray]:
                 counters.append(counter)
                 dev.append(t_us)
                 logs.append(message.log_time)
+                continue
+            if hasattr(msg, "counts"):  # revision 3: bases + offsets, the counts row by row
+                for i in range(len(msg.counter_offset)):
+                    raws.append([int(v) for v in msg.counts[7 * i : 7 * i + 7]])
+                    counters.append((int(msg.counter_base) + int(msg.counter_offset[i]))
+                                    % (1 << 32))
+                    dev.append(int(msg.device_time_base_us) + int(msg.device_time_offset_us[i]))
+                    logs.append(int(msg.log_time_base_ns) + int(msg.log_time_offset_ns[i]))
                 continue
             for i in range(len(msg.counter)):
                 raws.append([getattr(msg, name)[i] for name in ss.RAW_COLUMNS])

@@ -258,6 +258,40 @@ SAMPLE_BLOCK2_FIELDS: tuple[tuple[str, str], ...] = (
 OFFSET_LIMIT = 0xFFFFFFFF
 """The largest time offset a revision-2 block holds (uint32)."""
 
+SAMPLE_BLOCK3_SCHEMA = "imucal_msgs/msg/Mpu6050RawBlock3"
+SAMPLE_BLOCK3_MSGDEF = """\
+# Consecutive MPU-6050 samples exactly as the device produced them, in the order they were
+# read; each value means what the same field of imucal_msgs/msg/Mpu6050Raw means; raw counts at
+# the configured full-scale ranges (metadata record "imucal.config"). Revision 3 of
+# Mpu6050RawBlock: each time and the counter are a base plus an offset from it, and the counts
+# are stored sample by sample (row-major), as a reader keeps them.
+# Sample i's device time, us: device_time_base_us + device_time_offset_us[i] (the first
+# sample's offset is 0; a block ends before a sample whose offset would not fit or be negative).
+uint64 device_time_base_us
+# Sample i's host time of reception, ns since the Unix epoch: log_time_base_ns +
+# log_time_offset_ns[i] (the MCAP log_time of this message is log_time_base_ns).
+uint64 log_time_base_ns
+# Sample i's device counter: (counter_base + counter_offset[i]) modulo 2^32 (the first
+# sample's offset is 0; a block ends before a sample whose offset, modulo 2^32, exceeds 65535).
+uint32 counter_base
+uint32[] device_time_offset_us
+uint32[] log_time_offset_ns
+uint16[] counter_offset
+# 7 values per sample, sample after sample: accel_x, accel_y, accel_z, temperature, gyro_x,
+# gyro_y, gyro_z of sample 0, then those of sample 1, ... (7 x the samples in all).
+int16[] counts
+"""
+SAMPLE_BLOCK3_FIELDS: tuple[tuple[str, str], ...] = (
+    ("device_time_base_us", "u8"), ("log_time_base_ns", "u8"), ("counter_base", "u4"),
+    ("device_time_offset_us", "<u4"), ("log_time_offset_ns", "<u4"), ("counter_offset", "<u2"),
+    ("counts", "(7,)<i2"),
+)
+"""The fields of :data:`SAMPLE_BLOCK3_MSGDEF`, in order: a dtype without a byte-order mark is a
+scalar, the others sequences; ``(7,)<i2`` is a sequence of 7 int16 per sample (its CDR length is
+7 x the samples), the rows of a session's N x 7 ``raw`` (:func:`block_layout`)."""
+COUNTER_OFFSET_LIMIT = 0xFFFF
+"""The largest counter offset a revision-3 block holds (uint16)."""
+
 TRUTH_BLOCK_TOPIC = "/imucal/truth_block"
 TRUTH_BLOCK_SCHEMA = "imucal_msgs/msg/TruthBlock"
 TRUTH_BLOCK_MSGDEF = """\
@@ -280,30 +314,49 @@ TRUTH_BLOCK_FIELDS: tuple[tuple[str, str], ...] = (
     ("wx", "<f8"), ("wy", "<f8"), ("wz", "<f8"), ("counter", "<u4"),
 )
 
-BLOCK_FIELDS = {SAMPLE_BLOCK2_SCHEMA: SAMPLE_BLOCK2_FIELDS, SAMPLE_BLOCK_SCHEMA: SAMPLE_BLOCK_FIELDS,
+BLOCK_FIELDS = {SAMPLE_BLOCK3_SCHEMA: SAMPLE_BLOCK3_FIELDS,
+                SAMPLE_BLOCK2_SCHEMA: SAMPLE_BLOCK2_FIELDS, SAMPLE_BLOCK_SCHEMA: SAMPLE_BLOCK_FIELDS,
                 TRUTH_BLOCK_SCHEMA: TRUTH_BLOCK_FIELDS}
-"""Block schemas → their fields (name, numpy dtype), in order. imucal writes revision 2 of the
-sample block and reads both (docs/session-format.md, "The block layout")."""
-BLOCK_OF = {SAMPLE_BLOCK2_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
+"""Block schemas → their fields (name, numpy dtype), in order. imucal writes revision 3 of the
+sample block and reads all three (docs/session-format.md, "The block layout")."""
+SAMPLE_BLOCK_REVISIONS = {SAMPLE_BLOCK_SCHEMA: 1, SAMPLE_BLOCK2_SCHEMA: 2, SAMPLE_BLOCK3_SCHEMA: 3}
+"""Each sample block schema's revision."""
+BLOCK_OF = {SAMPLE_BLOCK3_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
+            SAMPLE_BLOCK2_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
             SAMPLE_BLOCK_SCHEMA: (SAMPLE_BLOCK_TOPIC, SAMPLE_TOPIC),
             TRUTH_BLOCK_SCHEMA: (TRUTH_BLOCK_TOPIC, TRUTH_TOPIC)}
 """Block schema → (its topic, the topic of the per-sample layout it stands for)."""
+
+
+@functools.lru_cache(maxsize=64)
+def is_sequence(dt: str) -> bool:
+    """Whether a block field's dtype string is a sequence (one or more elements per sample:
+    ``<u4``, ``(7,)<i2``), not a scalar (``u8``, without a byte-order mark)."""
+    return dt[0] in "<>|=("
+
+
+@functools.lru_cache(maxsize=64)
+def sequence_width(dt: str) -> int:
+    """Elements per sample of a sequence field (7 for ``(7,)<i2``, else 1; cached: numpy parses
+    the shape of such a string with ``ast.literal_eval``, 60 µs a time)."""
+    return int(np.prod(np.dtype(dt).shape, dtype=np.int64)) if dt[0] == "(" else 1
 
 
 @functools.lru_cache(maxsize=4096)
 def block_layout(fields: tuple[tuple[str, str], ...], n: int
                  ) -> tuple[tuple[tuple[str, int, int, np.dtype], ...], int]:
     """Where a block message of ``n`` samples keeps each field: ([(name, offset of its u32
-    length, offset of its first element, dtype)], payload size), offsets counted from the
-    payload's start (the 4-byte CDR encapsulation header). CDR (XCDR1) aligns a sequence's
+    length, offset of its first element, element dtype)], payload size), offsets counted from
+    the payload's start (the 4-byte CDR encapsulation header). CDR (XCDR1) aligns a sequence's
     length to 4 and its elements to their size, both counted from the end of that header. A
     scalar (a dtype without a byte-order mark, little-endian like the rest) has no length:
-    its length offset is -1 and it holds one element."""
+    its length offset is -1 and it holds one element. A sequence of ``w`` elements per sample
+    (``(w,)<i2``) holds ``w * n`` (:func:`sequence_width`)."""
     out = []
     pos = 0  # from the end of the encapsulation header
     for name, dt in fields:
-        dtype = np.dtype(dt).newbyteorder("<")
-        if dt[0] not in "<>|=":  # a scalar
+        dtype = np.dtype(dt).base.newbyteorder("<")
+        if not is_sequence(dt):  # a scalar
             pos += -pos % dtype.itemsize
             out.append((name, -1, 4 + pos, dtype))
             pos += dtype.itemsize
@@ -313,7 +366,7 @@ def block_layout(fields: tuple[tuple[str, str], ...], n: int
         pos += 4
         pos += -pos % dtype.itemsize
         out.append((name, 4 + length_at, 4 + pos, dtype))
-        pos += n * dtype.itemsize
+        pos += n * sequence_width(dt) * dtype.itemsize
     return tuple(out), 4 + pos
 
 
@@ -323,7 +376,7 @@ def block_samples(fields: tuple[tuple[str, str], ...], payload_size: int) -> int
     """The number of samples of a block message whose payload has ``payload_size`` bytes
     (None when no number gives that size): the size grows by a fixed amount per sample, give or
     take the padding, so it names its count."""
-    per = sum(np.dtype(dt).itemsize for _n, dt in fields if dt[0] in "<>|=")
+    per = sum(np.dtype(dt).itemsize for _n, dt in fields if is_sequence(dt))
     base = block_layout(fields, 0)[1]
     guess = (payload_size - base) // per
     for n in (guess, guess - 1, guess + 1):
@@ -334,24 +387,27 @@ def block_samples(fields: tuple[tuple[str, str], ...], payload_size: int) -> int
 
 def encode_block(fields: tuple[tuple[str, str], ...], columns: dict[str, np.ndarray]) -> bytes:
     """The CDR payload (with its encapsulation header) of one block message holding
-    ``columns`` (name → 1-D array, every one of the same length)."""
-    n = len(columns[next(name for name, dt in fields if dt[0] in "<>|=")])
+    ``columns`` (name → array, every one of the same length: 1-D, or n × w for a field of
+    ``w`` elements per sample)."""
+    n = len(columns[next(name for name, dt in fields if is_sequence(dt))])
     layout, size = block_layout(fields, n)
     buf = np.zeros(size, np.uint8)
     buf[:4].view("<u4")[0] = CDR_LE_HEADER
-    for name, length_at, at, dtype in layout:
+    for (name, length_at, at, dtype), (_name, dt) in zip(layout, fields, strict=True):
         if length_at < 0:
             buf[at : at + dtype.itemsize].view(dtype)[0] = columns[name]
             continue
-        buf[length_at : length_at + 4].view("<u4")[0] = n
-        buf[at : at + n * dtype.itemsize].view(dtype)[:] = columns[name]
+        k = n * sequence_width(dt)
+        buf[length_at : length_at + 4].view("<u4")[0] = k
+        buf[at : at + k * dtype.itemsize].view(dtype)[:] = np.asarray(columns[name]).reshape(-1)
     return buf.tobytes()
 
 
 def decode_block(fields: tuple[tuple[str, str], ...], payload) -> dict[str, np.ndarray] | None:
-    """The arrays of one block message's CDR payload (views into it), or None when it is not
-    one laid out as :func:`encode_block` writes it: little-endian plain CDR, every sequence
-    as long as the first, the size exactly theirs."""
+    """The arrays of one block message's CDR payload (views into it; n × w for a field of
+    ``w`` elements per sample), or None when it is not one laid out as :func:`encode_block`
+    writes it: little-endian plain CDR, every sequence as long as the first (times its width),
+    the size exactly theirs."""
     if len(payload) < 8:
         return None
     first = _first_length_at(fields)
@@ -362,13 +418,15 @@ def decode_block(fields: tuple[tuple[str, str], ...], payload) -> dict[str, np.n
     if encap != CDR_LE_HEADER or size != len(payload):
         return None
     out = {}
-    for name, length_at, at, dtype in layout:
+    for (name, length_at, at, dtype), (_name, dt) in zip(layout, fields, strict=True):
         if length_at < 0:
             out[name] = np.frombuffer(payload, dtype, 1, at)
             continue
-        if struct.unpack_from("<I", payload, length_at)[0] != n:
+        w = sequence_width(dt)
+        if struct.unpack_from("<I", payload, length_at)[0] != n * w:
             return None
-        out[name] = np.frombuffer(payload, dtype, n, at)
+        a = np.frombuffer(payload, dtype, n * w, at)
+        out[name] = a.reshape(n, w) if w > 1 else a
     return out
 
 
@@ -377,7 +435,7 @@ def block_problem(fields: tuple[tuple[str, str], ...], payload) -> str:
     writes it, in words ("" when nothing does; :func:`decode_block` then decodes it): its
     arrays are walked by the lengths they declare, each aligned as CDR aligns it, so an array
     of another length than the first is named ("accel_x has 2,047 elements, device_time_us
-    2,048")."""
+    2,048"; a field of ``w`` elements per sample is named by its samples, its length / w)."""
     if len(payload) < 8:
         return f"{len(payload)} bytes, shorter than a block message's header"
     (encap,) = struct.unpack_from("<I", payload, 0)
@@ -386,8 +444,8 @@ def block_problem(fields: tuple[tuple[str, str], ...], payload) -> str:
     first_name, n = "", -1
     pos = 0  # from the end of the encapsulation header, as block_layout counts
     for name, dt in fields:
-        dtype = np.dtype(dt)
-        if dt[0] not in "<>|=":
+        dtype = np.dtype(dt).base
+        if not is_sequence(dt):
             pos += -pos % dtype.itemsize + dtype.itemsize
             continue
         pos += -pos % 4
@@ -395,10 +453,13 @@ def block_problem(fields: tuple[tuple[str, str], ...], payload) -> str:
             return (f"{len(payload):,} bytes: it ends before the length of {name}"
                     + (f" (the arrays before hold {n:,} elements each)" if n >= 0 else ""))
         (k,) = struct.unpack_from("<I", payload, 4 + pos)
+        w = sequence_width(dt)
         if n < 0:
             first_name, n = name, k
-        elif k != n:
-            return f"{name} has {k:,} elements, {first_name} {n:,}"
+        elif k != n * w:
+            what = f"{k:,} elements" + ("" if w == 1 else
+                                        f" ({w} per sample, {n * w:,} for {n:,} samples)")
+            return f"{name} has {what}, {first_name} {n:,}"
         pos += 4
         pos += -pos % dtype.itemsize + k * dtype.itemsize
     size = block_layout(fields, n)[1]

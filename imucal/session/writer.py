@@ -78,21 +78,31 @@ _TRUTH_COLUMNS = np.dtype([("q", "<f8", (4,)), ("omega", "<f8", (3,)), ("counter
                            ("log_time", "<u8")])
 
 
-SAMPLE_BLOCK_REVISION = 2
-"""The sample block the writer writes: 2 (``Mpu6050RawBlock2``, times as a base plus uint32
-offsets); 1 (``Mpu6050RawBlock``, whole uint64 times) only for the tests that keep the reader
-reading the files written before (docs/session-format.md, "The block layout")."""
+SAMPLE_BLOCK_REVISION = 3
+"""The sample block the writer writes: 3 (``Mpu6050RawBlock3``, times and counter as a base
+plus offsets, the counts row by row); 2 (``Mpu6050RawBlock2``, times as a base plus uint32
+offsets, each count its own array) and 1 (``Mpu6050RawBlock``, whole uint64 times) only for the
+tests that keep the reader reading the files written before (docs/session-format.md, "The block
+layout")."""
+_SAMPLE_BLOCK_SCHEMAS = {3: (ss.SAMPLE_BLOCK3_SCHEMA, ss.SAMPLE_BLOCK3_MSGDEF),
+                         2: (ss.SAMPLE_BLOCK2_SCHEMA, ss.SAMPLE_BLOCK2_MSGDEF),
+                         1: (ss.SAMPLE_BLOCK_SCHEMA, ss.SAMPLE_BLOCK_MSGDEF)}
 
 
-def _block_length(rows: np.ndarray) -> int:
-    """How many of ``rows`` (samples waiting, at least one) one revision-2 block holds: up to
-    the first sample whose device time or log time is before the first sample's, or more than
-    :data:`~imucal.session.schema.OFFSET_LIMIT` (µs, ns) after it (docs/session-format.md,
-    "The block layout")."""
+def _block_length(rows: np.ndarray, revision: int = 3) -> int:
+    """How many of ``rows`` (samples waiting, at least one) one revision-2 or -3 block holds:
+    up to the first sample whose device time or log time is before the first sample's, or more
+    than :data:`~imucal.session.schema.OFFSET_LIMIT` (µs, ns) after it, and in revision 3 also
+    whose counter, less the first sample's (modulo 2³²), exceeds
+    :data:`~imucal.session.schema.COUNTER_OFFSET_LIMIT` (docs/session-format.md, "The block
+    layout")."""
     bad = np.zeros(len(rows), bool)
     for name in ("device_time_us", "log_time"):
         t = rows[name]
         bad |= (t < t[0]) | (t - t[0] > ss.OFFSET_LIMIT)
+    if revision >= 3:
+        c = rows["counter"]
+        bad |= (c - c[0]) > ss.COUNTER_OFFSET_LIMIT  # uint32: modulo 2**32
     return int(np.argmax(bad)) if bad.any() else len(rows)
 
 
@@ -177,9 +187,7 @@ class SessionWriter:
         self._closed = False
 
         self._revision = SAMPLE_BLOCK_REVISION
-        sample = (((ss.SAMPLE_BLOCK2_SCHEMA, ss.SAMPLE_BLOCK2_MSGDEF, ss.SAMPLE_BLOCK_TOPIC)
-                   if self._revision == 2 else
-                   (ss.SAMPLE_BLOCK_SCHEMA, ss.SAMPLE_BLOCK_MSGDEF, ss.SAMPLE_BLOCK_TOPIC))
+        sample = ((*_SAMPLE_BLOCK_SCHEMAS[self._revision], ss.SAMPLE_BLOCK_TOPIC)
                   if self.blocks else (ss.SAMPLE_SCHEMA, ss.SAMPLE_MSGDEF, ss.SAMPLE_TOPIC))
         truth = ((ss.TRUTH_BLOCK_SCHEMA, ss.TRUTH_BLOCK_MSGDEF, ss.TRUTH_BLOCK_TOPIC)
                  if self.blocks else (ss.TRUTH_SCHEMA, ss.TRUTH_MSGDEF, ss.TRUTH_TOPIC))
@@ -413,12 +421,12 @@ class SessionWriter:
         rec = pending[0] if len(pending) == 1 else np.concatenate(pending)
         pending.clear()
         n = len(rec)
-        if rec.dtype == _SAMPLE_COLUMNS and self._revision == 2:
+        if rec.dtype == _SAMPLE_COLUMNS and self._revision >= 2:
             # blocks end where a time offset would not fit
             i = 0
             while i < n:
                 part = rec[i : i + self.chunk_samples]
-                k = _block_length(part)
+                k = _block_length(part, self._revision)
                 if k == len(part) < self.chunk_samples and not force:
                     break  # the block may go on: wait for more samples
                 self._write_block(channel, part[:k])
@@ -451,6 +459,14 @@ class SessionWriter:
                        "counter": rows["counter"]}
             raw = rows["raw"]
             columns.update({name: raw[:, j] for j, name in enumerate(ss.RAW_COLUMNS)})
+        elif rows.dtype == _SAMPLE_COLUMNS and self._revision == 3:
+            fields = ss.SAMPLE_BLOCK3_FIELDS
+            dev, log, counter = rows["device_time_us"], rows["log_time"], rows["counter"]
+            columns = {"device_time_base_us": dev[0], "log_time_base_ns": log[0],
+                       "counter_base": counter[0], "device_time_offset_us": dev - dev[0],
+                       "log_time_offset_ns": log - log[0],
+                       "counter_offset": counter - counter[0],  # uint32: modulo 2**32
+                       "counts": rows["raw"]}
         elif rows.dtype == _SAMPLE_COLUMNS:
             fields = ss.SAMPLE_BLOCK2_FIELDS
             dev, log = rows["device_time_us"], rows["log_time"]
