@@ -1145,7 +1145,9 @@ class _Reader:
                       for f, (dt, shape) in self.blocks[c].sink.spec.items()}
         kinds = {c: bc.BlockKind(b.fields, b.truth, b.offsets, b.revision)
                  for c, b in self.blocks.items()}
-        work = bc.groups(table, block, n, start, _FAST_GROUP_BYTES)
+        total_bytes = int(size[block].sum())
+        work = bc.groups(table, block, n, start,
+                         max(_FAST_GROUP_MIN, min(_FAST_GROUP_BYTES, total_bytes // 12)))
         seqs = np.zeros(len(table), np.int64)
         taken = itertools.count()
         stop = threading.Event()
@@ -1617,9 +1619,13 @@ _FIXED_CHANNELS = {(ss.SAMPLE_SCHEMA, ss.SAMPLE_TOPIC), (ss.TRUTH_SCHEMA, ss.TRU
 _FAST = True
 """Read a sound block-layout file by its verified summary (:attr:`_Reader.fast`); tests turn
 it off to compare with the walk and the per-chunk decoding."""
-_FAST_GROUP_BYTES = 1 << 20
+_FAST_GROUP_BYTES = 4 << 20
 """A worker reads consecutive block chunks until they hold this many decompressed bytes
-(:func:`block_chunks.read_block_chunks`)."""
+(:func:`block_chunks.read_block_chunks`), or a twelfth of the file's for a smaller file (each
+worker a few groups), but no less than :data:`_FAST_GROUP_MIN`. A group costs about 0.2 ms of
+checks besides its chunks' own work: 1 MB groups cost 10-15 ms more CPU than 4 MB ones on the
+bench's 4 M samples (docs/session-format.md, "Load time")."""
+_FAST_GROUP_MIN = 256 << 10
 
 
 _OP_HEADLESS_CHUNK = -1
@@ -2376,11 +2382,13 @@ def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]],
     except ValueError:
         r.notes.append(f"the {ss.REPAIR_METADATA} record is damaged: its counts were ignored")
         before = after = 0
+    if not r.damaged:  # (the summary's count, a walk over every chunk, is not needed then)
+        return before, after
     sink = r.sink_of(cid)
     count = r.count_of(cid)
-    if r.damaged and sink.n == 0 and count:
+    if sink.n == 0 and count:
         return before + count, after  # every sample was in the damaged chunks
-    if not r.damaged or sink.first_seq is None or sink.last_seq is None:
+    if sink.first_seq is None or sink.last_seq is None:
         return before, after
     first, last = sink.first_seq, sink.last_seq
     if last - first + 1 < sink.n or (count is not None and last >= count):
