@@ -286,3 +286,44 @@ def test_a_flip_or_cut_anywhere_reads_as_without_the_summary_path(tmp_path, monk
     assert (a is None) == (b is None)
     if a is not None:
         _same(a, b)
+
+
+@pytest.mark.parametrize("where", ["boundary", "inside", "none", "wrap"])
+def test_the_workers_counter_check_equals_the_whole_arrays(tmp_path, monkeypatch, where):
+    """The summary path's workers check that the device counter steps only forward group by
+    group, and the main thread the steps between groups (instead of a pass over the whole
+    counter): a counter stepping back exactly where one group ends and the next begins, or
+    inside a group, is found as by the walk (the same warning and rows); a counter that wraps
+    at 2³² is forward."""
+    n = 6 * 2048
+    raw, counter, dev, log = random_samples(n, seed=3, counter0=(1 << 32) - 5000)
+    if where == "boundary":  # one group per chunk: the step back between chunks 2 and 3
+        counter = counter.copy()
+        counter[3 * 2048 :] -= np.uint32(3000)
+    elif where == "inside":
+        counter = counter.copy()
+        counter[3 * 2048 + 100 :] -= np.uint32(3000)
+    path = tmp_path / "c.mcap"
+    with SessionWriter(path, CFG, with_truth=False, layout="blocks") as w:
+        w.write_samples(raw, counter, dev, log)
+    monkeypatch.setattr(rd, "_FAST_GROUP_BYTES", 1)
+    monkeypatch.setattr(rd, "_FAST_GROUP_MIN", 1)  # each group one chunk
+    checked: list = []
+    spans_forward = rd._spans_forward
+    monkeypatch.setattr(rd, "_spans_forward", lambda c, sp: checked.append(
+        (len(sp), spans_forward(c, sp))) or checked[-1][1])
+    fast, fast_warn, used = _read(path, monkeypatch, True)
+    # several groups, each checked by a worker; the answer the whole counter's
+    assert used and len(checked) == 1 and checked[0][0] >= 6
+    assert checked[0][1] == (where not in ("boundary", "inside"))
+    walked, walked_warn, _ = _read(path, monkeypatch, False)
+    _same(fast, walked)
+    assert fast_warn == walked_warn
+    assert bool(fast_warn) == (where in ("boundary", "inside"))
+    if fast_warn:
+        assert "steps back" in fast_warn[0]
+    assert rd._spans_forward(counter, [(1, 0, n, True)])
+    assert not rd._spans_forward(counter, [(1, 0, 100, True), (1, 200, n, True)])  # a gap
+    assert not rd._spans_forward(counter, [(1, 0, 100, False), (1, 100, n, True)])
+    assert rd._spans_forward(counter, [(1, 0, 3 * 2048, True), (1, 3 * 2048, n, True)]) == (
+        where != "boundary")

@@ -114,7 +114,7 @@ def test_pose_cdr_round_trip_and_legacy_json(tmp_path):
     assert s.samples == 10 and s.poses == [Pose(0, 1, 8, "z up")]
     run_here("repair", path, "-o", tmp_path / "new.mcap")  # rewritten: ROS tools open it
     msgs = _any_reader_messages(tmp_path / "new.mcap")
-    assert sum(len(m.counter) for m in msgs["/imu/raw_block"]) == 10  # the block layout
+    assert sum(len(m.counter_offset) for m in msgs["/imu/raw_block"]) == 10  # blocks, revision 3
     assert msgs["/imucal/poses"][0].label == "z up"
     run_here("repair", path, "-o", tmp_path / "per_sample.mcap", "--layout", "samples")
     msgs = _any_reader_messages(tmp_path / "per_sample.mcap")

@@ -27,6 +27,7 @@ import numpy as np
 
 from imucal.session import records as mr
 from imucal.session import schema as ss
+from imucal.session.model import counter_steps_forward
 
 _HEAD = mr.RECORD_HEADER_SIZE
 _CHUNK_FIXED = _HEAD + 8 + 8 + 8 + 4 + 4
@@ -234,12 +235,15 @@ index record after it."""
 
 def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
                       kinds: dict[int, BlockKind], out: dict[int, dict[str, np.ndarray]],
-                      bufs: Buffers, check_crc: bool = True) -> list[int] | None:
+                      bufs: Buffers, check_crc: bool = True,
+                      spans: list[tuple[int, int, int, bool]] | None = None) -> list[int] | None:
     """Read the chunks of ``group`` (consecutive in the file, each followed by its message
     index, of one ``compression``) into ``out`` (channel id → the output fields, each chunk's
     ``n`` rows from its ``start``); returns each chunk's message sequence number, or None when
     any of them is not as the index says, or does not decompress, or fails its CRC (then the
-    rows of this group are to be ignored)."""
+    rows of this group are to be ignored). ``spans`` gets, per channel, (its id, the group's
+    first row, the row after its last, whether the device counter steps only forward in
+    them: :func:`model.counter_steps_forward`, checked here on the worker thread)."""
     t = group.rows
     first = int(t["offset"][0])
     raw = bufs.read(src, first, int(t["mi_offset"][-1] + t["mi_length"][-1]) - first)
@@ -297,6 +301,12 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
             return None
         for j, seq in enumerate(rec["sequence"].tolist()):
             seqs[run[j]] = seq
+    if spans is not None:
+        for c in set(cid.tolist()):
+            mine = cid == c
+            lo, hi = int(group.start[mine].min()), int((group.start + group.n)[mine].max())
+            if hi - lo == int(group.n[mine].sum()):  # the channel's rows, one after another
+                spans.append((c, lo, hi, counter_steps_forward(out[c]["counter"][lo:hi])))
     return seqs
 
 

@@ -89,6 +89,10 @@ class _Sink:
         damage, the messages missing before the first and after the last (docs/session-format.md)."""
         self.parts: list[dict[str, np.ndarray]] = []
         """The compact parts (used once ``arrays`` is None)."""
+        self.forward = False
+        """Whether the rows' device counter is known to step only forward (checked group by
+        group on the summary path's worker threads, :meth:`_Reader.process_indexed`): then
+        the main thread need not check it again (:func:`_in_counter_order`)."""
         self.arrays: dict[str, np.ndarray] | None = None
         self._bytes: dict[str, np.ndarray] = {}
         """Each output array seen as one opaque item per row (see :func:`_row_bytes`)."""
@@ -174,6 +178,21 @@ def _row_bytes(a: np.ndarray) -> np.ndarray:
     if a.ndim == 1:
         return a.view(f"V{a.dtype.itemsize}")
     return a.view(f"V{a.shape[1] * a.dtype.itemsize}")[:, 0]
+
+
+def _spans_forward(counter: np.ndarray, spans: list[tuple[int, int, int, bool]]) -> bool:
+    """Whether ``counter`` steps only forward (:func:`counter_steps_forward`), given spans of
+    its rows (channel, first row, end, whether they step only forward) that the workers checked:
+    every span forward, the spans covering every row, and each step from one span into the
+    next forward too."""
+    spans = sorted(spans, key=lambda sp: sp[1])
+    if not all(sp[3] for sp in spans) or not spans or spans[0][1] != 0 \
+            or spans[-1][2] != len(counter) \
+            or any(a[2] != b[1] for a, b in zip(spans[:-1], spans[1:], strict=True)):
+        return False
+    at = np.array([sp[1] for sp in spans[1:]], np.int64)
+    steps = counter[at] - counter[at - 1] - np.uint32(1)  # uint32: modulo 2**32
+    return bool(np.all(steps < np.uint32((1 << 31) - 1)))  # as counter_steps_forward
 
 
 def _samples_of(columns: dict[str, np.ndarray]) -> int:
@@ -1151,13 +1170,14 @@ class _Reader:
         seqs = np.zeros(len(table), np.int64)
         taken = itertools.count()
         stop = threading.Event()
+        spans: list[tuple[int, int, int, bool]] = []  # (channel, first row, end, forward)
 
         def worker() -> bool:
             bufs = bc.Buffers()
             while not stop.is_set() and (g := next(taken)) < len(work):
                 idx, group = work[g]
                 got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds, out,
-                                           bufs, _CHECK_CRC)
+                                           bufs, _CHECK_CRC, spans)
                 if got is None:
                     stop.set()
                     return False
@@ -1189,6 +1209,7 @@ class _Reader:
             self.apply(items)
         for c, rows in counts.items():
             sink = self.blocks[c].sink
+            sink.forward = _spans_forward(out[c]["counter"], [sp for sp in spans if sp[0] == c])
             sink.arrays, sink.parts, sink.n = out[c], [], total[c]
             sink.messages += len(rows)
             sink.first_seq = int(seqs[rows[0]])
@@ -2062,8 +2083,10 @@ def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None,
     with_rows = [cid for cid in ids if r.sink_of(cid).n] or ids[:1]
     parts, notes = [], []
     for cid in with_rows:
-        cols, restarts, note = _in_counter_order(r.sink_of(cid).result(), what, clock,
-                                                 pairs=pairs, host_clock=host_clock)
+        sink = r.sink_of(cid)
+        cols, restarts, note = _in_counter_order(sink.result(), what, clock, pairs=pairs,
+                                                 host_clock=host_clock,
+                                                 known_forward=sink.forward)
         parts.append(cols)
         if note:
             notes.append(note if len(with_rows) == 1 else f"{_topic_of(r, cid)}: {note}")
@@ -2090,7 +2113,7 @@ def _topic_of(r: _Reader, cid: int) -> str:
 
 def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None = None,
                       merged: bool = False, pairs: set[tuple[int, int]] | None = None,
-                      host_clock: bool = False,
+                      host_clock: bool = False, known_forward: bool = False,
                       ) -> tuple[dict[str, np.ndarray], list[int], str]:
     """The rows of ``cols`` (a channel's fields, ``counter`` and ``log_time`` among them) in
     device-counter order within each run of the device (between its restarts), the rows where
@@ -2116,9 +2139,11 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
     (counter before, counter after) of the samples' restarts: a step back of the truth's
     counter is a restart when it is one of these and its log time is no earlier than any
     before. ``host_clock``: the device times are the host's (a text sketch's lines stamped on
-    arrival), so a restart is the counter going back while the log time goes on."""
+    arrival), so a restart is the counter going back while the log time goes on.
+    ``known_forward``: the counter is known to step only forward (the summary path's workers
+    checked it, :func:`_spans_forward`), so the rows are returned as they are unchecked."""
     counter = cols["counter"]
-    if counter_steps_forward(counter):
+    if known_forward or counter_steps_forward(counter):  # (known: the workers checked it)
         return cols, [], ""
     u = unwrap_counter(counter)
     log = cols["log_time"].astype(np.int64)
