@@ -1,7 +1,7 @@
 """Session store benchmark: imucal's chunk reader against np.load, the mcap library and Parquet.
 
 Builds a session (simulated static MPU-6050 at 1 kHz, so the data compress like real data;
-10 M samples by default) in the default block layout (revision 2, lz4) and the same samples in the
+10 M samples by default) in the default block layout (revision 3, lz4) and the same samples in the
 per-sample layout (lz4), then in fresh processes, interleaved round by round, measures the load
 time and peak memory of:
   imucal        read_session of the block-layout session (every chunk CRC-checked, each array
@@ -27,7 +27,19 @@ checksums within it too (finding T15); load ≤ 2.5× np.load, file ≤ 0.7× th
 writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap (per-sample layout: a block
 session has a message per chunk, so iter_messages is no longer the slow peer).
 
-Measured, block revision 2 (times as a base plus uint32 offsets), read by its verified summary
+Measured, block revision 3 (the counts row by row, the counter as a base plus uint16 offsets;
+docs/session-format.md, "Load time"), 4 M samples, against the reader at 3f9c313 on the same
+samples in revision 2 (its layout then). Fresh processes, 8 interleaved rounds of best-of-3 loads
+(scratch script beside this one; load average 2.3-2.4, so a load got both cores): wall best 85 ms
+(median 90) vs 126 (127), per-round wall ratio to np.load median 2.43x (2.31-2.53) vs 3.46x
+(3.41-3.61), CPU 150 ms vs 202 (4.32x vs 5.56x np.load's 36 ms); main thread 5.2 ms vs 10.5, the
+idle-2-core estimate (main + workers / 2) 81 ms vs 106 ms (2.2x vs 2.9x). This script, twice
+each, alternated with the one at 3f9c313 (load average 4.7-5.2, wall times starved): CPU
+0.136 / 0.139 s vs np.load's 0.031 / 0.032 s (4.4x; before 6.0x / 5.5x), file 0.638x (before
+0.681x), writing 2.8 / 2.9 M samples/s wall (5.6-5.7 per CPU second; before 6.0 / 5.2 wall, 6.3 /
+5.7 per CPU second), peak memory 1.37-1.40x decoded (the 4 MB groups' buffers; 1.12x before).
+
+Measured before, block revision 2 (times as a base plus uint32 offsets), read by its verified summary
 (docs/session-format.md, "Load time"), 4 M samples of this session, on a machine busy all session
 (load average 10-13 on 2 cores: wall times inflated 3-5x, CPU seconds steadier). Interleaved
 fresh processes, four rounds (load average 10.3-11.6): lz4 (the default) 0.681x the raw arrays,
