@@ -27,6 +27,7 @@ import numpy as np
 
 from imucal.session import records as mr
 from imucal.session import schema as ss
+from imucal.session.model import counter_steps_forward
 
 _HEAD = mr.RECORD_HEADER_SIZE
 _CHUNK_FIXED = _HEAD + 8 + 8 + 8 + 4 + 4
@@ -137,7 +138,10 @@ class BlockKind:
     fields: tuple[tuple[str, str], ...]
     truth: bool
     offsets: bool
-    """Times as a base plus offsets (revision 2), not whole (revision 1)."""
+    """Times as a base plus offsets (revisions 2 and 3), not whole (revision 1)."""
+    revision: int = 0
+    """The sample block's revision (0 for truth): in 3 the counter too is a base plus offsets
+    and the counts are stored row by row, so each chunk's go to the output in one copy."""
 
 
 class Buffers:
@@ -179,12 +183,13 @@ def chunk_dtype(fields: tuple[tuple[str, str], ...], n: int, stride: int) -> np.
     formats: list = ["u1", "<u8", "<u2", "<u4", "<u8", "<u4"]
     offsets = [0, 1, 9, 11, 15, head]
     layout, _size = ss.block_layout(fields, n)
-    for name, length_at, at, dtype in layout:
+    for (name, length_at, at, dtype), (_name, dt) in zip(layout, fields, strict=True):
         if length_at >= 0:
             names.append("n_" + name)
             formats.append("<u4")
             offsets.append(head + length_at)
-            formats.append((dtype, (n,)))
+            w = ss.sequence_width(dt)
+            formats.append((dtype, (n, w) if dt[0] == "(" else (n,)))
         else:
             formats.append(dtype)
         names.append(name)
@@ -230,12 +235,15 @@ index record after it."""
 
 def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
                       kinds: dict[int, BlockKind], out: dict[int, dict[str, np.ndarray]],
-                      bufs: Buffers, check_crc: bool = True) -> list[int] | None:
+                      bufs: Buffers, check_crc: bool = True,
+                      spans: list[tuple[int, int, int, bool]] | None = None) -> list[int] | None:
     """Read the chunks of ``group`` (consecutive in the file, each followed by its message
     index, of one ``compression``) into ``out`` (channel id → the output fields, each chunk's
     ``n`` rows from its ``start``); returns each chunk's message sequence number, or None when
     any of them is not as the index says, or does not decompress, or fails its CRC (then the
-    rows of this group are to be ignored)."""
+    rows of this group are to be ignored). ``spans`` gets, per channel, (its id, the group's
+    first row, the row after its last, whether the device counter steps only forward in
+    them: :func:`model.counter_steps_forward`, checked here on the worker thread)."""
     t = group.rows
     first = int(t["offset"][0])
     raw = bufs.read(src, first, int(t["mi_offset"][-1] + t["mi_length"][-1]) - first)
@@ -293,6 +301,12 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
             return None
         for j, seq in enumerate(rec["sequence"].tolist()):
             seqs[run[j]] = seq
+    if spans is not None:
+        for c in set(cid.tolist()):
+            mine = cid == c
+            lo, hi = int(group.start[mine].min()), int((group.start + group.n)[mine].max())
+            if hi - lo == int(group.n[mine].sum()):  # the channel's rows, one after another
+                spans.append((c, lo, hi, counter_steps_forward(out[c]["counter"][lo:hi])))
     return seqs
 
 
@@ -348,8 +362,8 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
     ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == size - _HEAD)
     ok &= (rec["channel_id"] == cid) & (rec["encap"] == ss.CDR_LE_HEADER)
     for name, dt in kind.fields:
-        if dt[0] in "<>|=":
-            ok &= rec["n_" + name] == n
+        if ss.is_sequence(dt):
+            ok &= rec["n_" + name] == n * ss.sequence_width(dt)
     if not ok.all():
         return False
     a, b = start, start + k * n
@@ -357,6 +371,14 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
     def rows(name: str, *shape: int) -> np.ndarray:
         return dest[name][a:b].reshape(k, n, *shape)
 
+    if kind.revision == 3:  # bases plus offsets, and the counts of each chunk in one copy
+        np.add(rec["counter_offset"], rec["counter_base"][:, None], out=rows("counter"),
+               casting="unsafe")  # uint32: modulo 2**32
+        for name, base, off in (("device_time_us", "device_time_base_us", "device_time_offset_us"),
+                                ("log_time", "log_time_base_ns", "log_time_offset_ns")):
+            np.add(rec[off], rec[base][:, None], out=rows(name))
+        rows("raw", 7)[...] = rec["counts"]
+        return True
     rows("counter")[...] = rec["counter"]
     if kind.truth:
         q, omega = rows("q", 4), rows("omega", 3)

@@ -89,6 +89,10 @@ class _Sink:
         damage, the messages missing before the first and after the last (docs/session-format.md)."""
         self.parts: list[dict[str, np.ndarray]] = []
         """The compact parts (used once ``arrays`` is None)."""
+        self.forward = False
+        """Whether the rows' device counter is known to step only forward (checked group by
+        group on the summary path's worker threads, :meth:`_Reader.process_indexed`): then
+        the main thread need not check it again (:func:`_in_counter_order`)."""
         self.arrays: dict[str, np.ndarray] | None = None
         self._bytes: dict[str, np.ndarray] = {}
         """Each output array seen as one opaque item per row (see :func:`_row_bytes`)."""
@@ -140,7 +144,7 @@ class _Sink:
                     log_time: int) -> None:
         """Append one block message's samples (its decoded arrays, :func:`ss.decode_block`),
         on the main thread; ``seq`` is its sequence number, its first sample's index."""
-        k = len(columns["counter"])
+        k = _samples_of(columns)
         self.messages += 1
         if not k:
             return
@@ -176,6 +180,27 @@ def _row_bytes(a: np.ndarray) -> np.ndarray:
     return a.view(f"V{a.shape[1] * a.dtype.itemsize}")[:, 0]
 
 
+def _spans_forward(counter: np.ndarray, spans: list[tuple[int, int, int, bool]]) -> bool:
+    """Whether ``counter`` steps only forward (:func:`counter_steps_forward`), given spans of
+    its rows (channel, first row, end, whether they step only forward) that the workers checked:
+    every span forward, the spans covering every row, and each step from one span into the
+    next forward too."""
+    spans = sorted(spans, key=lambda sp: sp[1])
+    if not all(sp[3] for sp in spans) or not spans or spans[0][1] != 0 \
+            or spans[-1][2] != len(counter) \
+            or any(a[2] != b[1] for a, b in zip(spans[:-1], spans[1:], strict=True)):
+        return False
+    at = np.array([sp[1] for sp in spans[1:]], np.int64)
+    steps = counter[at] - counter[at - 1] - np.uint32(1)  # uint32: modulo 2**32
+    return bool(np.all(steps < np.uint32((1 << 31) - 1)))  # as counter_steps_forward
+
+
+def _samples_of(columns: dict[str, np.ndarray]) -> int:
+    """The samples of one block message's decoded arrays (:func:`ss.decode_block`): its
+    counter's, or in revision 3 its counter offsets'."""
+    return len(columns["counter"] if "counter" in columns else columns["counter_offset"])
+
+
 class _BlockChannel:
     """A block-layout channel (docs/session-format.md, "The block layout"): one message per
     chunk holds a run of samples, each field an array; read into the same fields as the
@@ -185,13 +210,16 @@ class _BlockChannel:
         self.fields = ss.BLOCK_FIELDS[schema]
         self.topic, self.per_sample_topic = ss.BLOCK_OF[schema]
         self.truth = schema == ss.TRUTH_BLOCK_SCHEMA
-        self.offsets = schema == ss.SAMPLE_BLOCK2_SCHEMA
-        """Times as a base plus offsets (revision 2), not whole (revision 1)."""
+        self.revision = ss.SAMPLE_BLOCK_REVISIONS.get(schema, 0)
+        """The sample block's revision (0 for truth): 3 the times and counter as a base plus
+        offsets and the counts row by row, 2 the times as a base plus offsets, 1 whole."""
+        self.offsets = self.revision >= 2
+        """Times as a base plus offsets (revisions 2 and 3), not whole (revision 1)."""
         self.spec = _TRUTH_FIELDS if self.truth else _SAMPLE_FIELDS
         """The fields it is read into: the per-sample channel's."""
         self.sink = _Sink(self.spec, None)
         self.sample_bytes = sum(np.dtype(dt).itemsize for _n, dt in self.fields
-                                if dt[0] in "<>|=")
+                                if ss.is_sequence(dt))
 
     def samples_in(self, chunk_size: int) -> int | None:
         """The samples of a chunk of ``chunk_size`` uncompressed bytes holding one block
@@ -202,6 +230,16 @@ class _BlockChannel:
              start: int) -> None:
         """Copy a block's arrays into rows ``start``… of the output fields ``dest`` (each
         column once, straight into its place)."""
+        if self.revision == 3:  # bases plus offsets; the counts row by row, as kept
+            stop = start + _samples_of(columns)
+            np.add(columns["counter_offset"], columns["counter_base"],
+                   out=dest["counter"][start:stop], casting="unsafe")
+            np.add(columns["device_time_offset_us"], columns["device_time_base_us"],
+                   out=dest["device_time_us"][start:stop])
+            np.add(columns["log_time_offset_ns"], columns["log_time_base_ns"],
+                   out=dest["log_time"][start:stop])
+            dest["raw"][start:stop] = columns["counts"]
+            return
         stop = start + len(columns["counter"])
         dest["counter"][start:stop] = columns["counter"]
         if self.truth:
@@ -233,7 +271,7 @@ class _BlockChannel:
             raise ValueError("not a whole message record")
         payload = memoryview(record)[ss.MESSAGE_HEADER_SIZE:]
         columns = ss.decode_block(self.fields, payload)
-        if columns is None or not len(columns["counter"]):  # a block holds samples, never 0
+        if columns is None or not _samples_of(columns):  # a block holds samples, never 0
             why = "it holds no samples" if columns is not None else \
                 ss.block_problem(self.fields, payload) or "malformed"
             raise _BadBlock(f"the {self.topic} message of sequence {seq:,} is not laid out as "
@@ -1124,18 +1162,22 @@ class _Reader:
             total[c], counts[c] = int(n[rows].sum()), rows
             out[c] = {f: np.empty((total[c], *shape), dt)
                       for f, (dt, shape) in self.blocks[c].sink.spec.items()}
-        kinds = {c: bc.BlockKind(b.fields, b.truth, b.offsets) for c, b in self.blocks.items()}
-        work = bc.groups(table, block, n, start, _FAST_GROUP_BYTES)
+        kinds = {c: bc.BlockKind(b.fields, b.truth, b.offsets, b.revision)
+                 for c, b in self.blocks.items()}
+        total_bytes = int(size[block].sum())
+        work = bc.groups(table, block, n, start,
+                         max(_FAST_GROUP_MIN, min(_FAST_GROUP_BYTES, total_bytes // 12)))
         seqs = np.zeros(len(table), np.int64)
         taken = itertools.count()
         stop = threading.Event()
+        spans: list[tuple[int, int, int, bool]] = []  # (channel, first row, end, forward)
 
         def worker() -> bool:
             bufs = bc.Buffers()
             while not stop.is_set() and (g := next(taken)) < len(work):
                 idx, group = work[g]
                 got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds, out,
-                                           bufs, _CHECK_CRC)
+                                           bufs, _CHECK_CRC, spans)
                 if got is None:
                     stop.set()
                     return False
@@ -1167,6 +1209,7 @@ class _Reader:
             self.apply(items)
         for c, rows in counts.items():
             sink = self.blocks[c].sink
+            sink.forward = _spans_forward(out[c]["counter"], [sp for sp in spans if sp[0] == c])
             sink.arrays, sink.parts, sink.n = out[c], [], total[c]
             sink.messages += len(rows)
             sink.first_seq = int(seqs[rows[0]])
@@ -1363,7 +1406,7 @@ class _Reader:
             columns, seq, t, cid = block.decode(data)
         except ValueError:
             return False
-        if cid != c.cid or len(columns["counter"]) != c.n:
+        if cid != c.cid or _samples_of(columns) != c.n:
             return False
         block.copy(columns, t, dest, c.start)
         return (c.n, seq, seq + c.n - 1, None, 1)
@@ -1597,9 +1640,13 @@ _FIXED_CHANNELS = {(ss.SAMPLE_SCHEMA, ss.SAMPLE_TOPIC), (ss.TRUTH_SCHEMA, ss.TRU
 _FAST = True
 """Read a sound block-layout file by its verified summary (:attr:`_Reader.fast`); tests turn
 it off to compare with the walk and the per-chunk decoding."""
-_FAST_GROUP_BYTES = 1 << 20
+_FAST_GROUP_BYTES = 4 << 20
 """A worker reads consecutive block chunks until they hold this many decompressed bytes
-(:func:`block_chunks.read_block_chunks`)."""
+(:func:`block_chunks.read_block_chunks`), or a twelfth of the file's for a smaller file (each
+worker a few groups), but no less than :data:`_FAST_GROUP_MIN`. A group costs about 0.2 ms of
+checks besides its chunks' own work: 1 MB groups cost 10-15 ms more CPU than 4 MB ones on the
+bench's 4 M samples (docs/session-format.md, "Load time")."""
+_FAST_GROUP_MIN = 256 << 10
 
 
 _OP_HEADLESS_CHUNK = -1
@@ -2036,8 +2083,10 @@ def _channel_rows(r: _Reader, ids: list[int], what: str, clock: str | None,
     with_rows = [cid for cid in ids if r.sink_of(cid).n] or ids[:1]
     parts, notes = [], []
     for cid in with_rows:
-        cols, restarts, note = _in_counter_order(r.sink_of(cid).result(), what, clock,
-                                                 pairs=pairs, host_clock=host_clock)
+        sink = r.sink_of(cid)
+        cols, restarts, note = _in_counter_order(sink.result(), what, clock, pairs=pairs,
+                                                 host_clock=host_clock,
+                                                 known_forward=sink.forward)
         parts.append(cols)
         if note:
             notes.append(note if len(with_rows) == 1 else f"{_topic_of(r, cid)}: {note}")
@@ -2064,7 +2113,7 @@ def _topic_of(r: _Reader, cid: int) -> str:
 
 def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None = None,
                       merged: bool = False, pairs: set[tuple[int, int]] | None = None,
-                      host_clock: bool = False,
+                      host_clock: bool = False, known_forward: bool = False,
                       ) -> tuple[dict[str, np.ndarray], list[int], str]:
     """The rows of ``cols`` (a channel's fields, ``counter`` and ``log_time`` among them) in
     device-counter order within each run of the device (between its restarts), the rows where
@@ -2090,9 +2139,11 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
     (counter before, counter after) of the samples' restarts: a step back of the truth's
     counter is a restart when it is one of these and its log time is no earlier than any
     before. ``host_clock``: the device times are the host's (a text sketch's lines stamped on
-    arrival), so a restart is the counter going back while the log time goes on."""
+    arrival), so a restart is the counter going back while the log time goes on.
+    ``known_forward``: the counter is known to step only forward (the summary path's workers
+    checked it, :func:`_spans_forward`), so the rows are returned as they are unchecked."""
     counter = cols["counter"]
-    if counter_steps_forward(counter):
+    if known_forward or counter_steps_forward(counter):  # (known: the workers checked it)
         return cols, [], ""
     u = unwrap_counter(counter)
     log = cols["log_time"].astype(np.int64)
@@ -2356,11 +2407,13 @@ def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]],
     except ValueError:
         r.notes.append(f"the {ss.REPAIR_METADATA} record is damaged: its counts were ignored")
         before = after = 0
+    if not r.damaged:  # (the summary's count, a walk over every chunk, is not needed then)
+        return before, after
     sink = r.sink_of(cid)
     count = r.count_of(cid)
-    if r.damaged and sink.n == 0 and count:
+    if sink.n == 0 and count:
         return before + count, after  # every sample was in the damaged chunks
-    if not r.damaged or sink.first_seq is None or sink.last_seq is None:
+    if sink.first_seq is None or sink.last_seq is None:
         return before, after
     first, last = sink.first_seq, sink.last_seq
     if last - first + 1 < sink.n or (count is not None and last >= count):
@@ -2407,6 +2460,14 @@ def read_session_reference(path: str | Path) -> dict[str, np.ndarray]:
                 counters.append(counter)
                 dev.append(t_us)
                 logs.append(message.log_time)
+                continue
+            if hasattr(msg, "counts"):  # revision 3: bases + offsets, the counts row by row
+                for i in range(len(msg.counter_offset)):
+                    raws.append([int(v) for v in msg.counts[7 * i : 7 * i + 7]])
+                    counters.append((int(msg.counter_base) + int(msg.counter_offset[i]))
+                                    % (1 << 32))
+                    dev.append(int(msg.device_time_base_us) + int(msg.device_time_offset_us[i]))
+                    logs.append(int(msg.log_time_base_ns) + int(msg.log_time_offset_ns[i]))
                 continue
             for i in range(len(msg.counter)):
                 raws.append([getattr(msg, name)[i] for name in ss.RAW_COLUMNS])
