@@ -49,7 +49,9 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                               "holds one IMU")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            session = read_session(path, check_blocks=True)  # also what other readers check
+            # also what other readers check; the ground truth only counted (has_truth, its
+            # channel's messages, lost_messages), its values never decoded (T7-8, 56 B a sample)
+            session = read_session(path, check_blocks=True, truth=False)
         if session.samples == 0:
             info = _session_info(path, session)
             # the same keys as a session with samples (docs/conventions.md §3), all empty
@@ -63,10 +65,8 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                         saturated_samples=0, possibly_clipped=False, clipping_warning=None)
             return info
         info = _session_info(path, session)
-        # the ground truth only counted (has_truth, its channel's messages, lost_messages: all
-        # in info already), never decoded into the samples' data; nor the host's log times
-        # when the time base does not join runs on them: info's peak is the read's, not the
-        # read's plus the decoded samples beside the truth (finding T7-8)
+        # the host's log times let go when the time base does not join runs on them: info's
+        # peak is the read's, not the read's plus the decoded samples beside them (T7-8)
         session = _lean(session)
         release()
         tb = session_timebase(session)  # then the device times too are let go (8 B a sample)
@@ -117,7 +117,7 @@ def _session_info(path: Path, session: Session) -> dict:
         "truncation": truncation_reason(session),
         "config": asdict(session.config),
         "channels": session.channels,
-        "has_truth": session.truth is not None,
+        "has_truth": session.truth is not None or session.truth_left_out,
         "truth_params": bool(session.truth_params),
         "poses": len(session.poses),
         "verified": session.config.source != "serial-text",

@@ -20,7 +20,7 @@ def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
 
     base = read_calibration(calibration) if calibration is not None else None
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
-                      imu=imu, topic=topic)
+                      imu=imu, topic=topic, truth=False)  # never compared against truth
     res = preflight_calibration(data, base=base, latitude_deg=latitude)
     obj = res.to_json()
     if output is not None:

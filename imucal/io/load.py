@@ -54,8 +54,8 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
                          ) -> tuple[ImuData, Session | None]:
     """As :func:`load_imu`, and the session the data were decoded from (None for a flight log
     or CSV), for callers that need both without reading the file twice. ``truth=False``: a
-    simulated session's ground truth is let go before the samples are decoded (neither the
-    data nor the session returned hold it: 56 B per sample off the load's peak)."""
+    simulated session's ground truth is never decoded (only counted: neither the data nor the
+    session returned hold it; 56 B per sample off the load's peak)."""
     from imucal.logs import read_log
 
     path = Path(path)
@@ -165,11 +165,7 @@ def _read_session_checked(path: Path, truth: bool) -> tuple[Session, list[str]]:
     (damage), then the doubts about its counts (a dead sensor, a wrong range)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        session = read_session(path)
-    if not truth and session.truth is not None:
-        from dataclasses import replace
-
-        session = replace(session, truth=None)
+        session = read_session(path, truth=truth)  # its values never decoded without it
     from imucal.errors import reissue_developer_warnings
 
     found = [str(w.message) for w in reissue_developer_warnings(caught)]

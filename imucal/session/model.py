@@ -120,6 +120,9 @@ class Session:
     log_time_ns: np.ndarray
     """N uint64: the host time at which the sample was logged, ns since the Unix epoch."""
     truth: Truth | None = None
+    truth_left_out: bool = False
+    """The file holds ground truth whose values were not read (``read_session(truth=False)``):
+    :attr:`truth` is None though the session is simulated."""
     truth_params: dict | None = None
     poses: list[Pose] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)

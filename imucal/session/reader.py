@@ -58,6 +58,9 @@ _ROS_IMU_FIELDS: FieldSpec = {"log_time": ("<u8", ())}
 """/imu/data duplicates /imu/raw in SI: only counted, never decoded (the raw counts are the data)."""
 _TRUTH_FIELDS: FieldSpec = {"q": ("<f8", (4,)), "omega": ("<f8", (3,)), "counter": ("<u4", ()),
                  "log_time": ("<u8", ())}
+_TRUTH_COUNTED: FieldSpec = {k: _TRUTH_FIELDS[k] for k in ("counter", "log_time")}
+"""The ground truth's fields read when its values are not (``read_session(truth=False)``):
+what puts its rows in order and counts its losses, 12 of its 68 B per sample."""
 _HEAD = mr.RECORD_HEADER_SIZE
 """Opcode and length before every record's body."""
 _MSG_HEAD = mr.MESSAGE_BODY_HEADER_SIZE
@@ -176,19 +179,29 @@ def _row_bytes(a: np.ndarray) -> np.ndarray:
     return a.view(f"V{a.shape[1] * a.dtype.itemsize}")[:, 0]
 
 
+def _discard(n: int) -> dict[str, np.ndarray]:
+    """Writable ``q`` (n×4) and ``omega`` (n×3) float64 arrays whose rows all share one row of
+    memory: where the block-chunk workers write the ground truth's values when they are not
+    kept (``read_session(truth=False)``), without memory for them."""
+    return {name: np.lib.stride_tricks.as_strided(np.empty(k), (n, k), (0, 8))
+            for name, k in (("q", 4), ("omega", 3))}
+
+
 class _BlockChannel:
     """A block-layout channel (docs/session-format.md, "The block layout"): one message per
     chunk holds a run of samples, each field an array; read into the same fields as the
     per-sample channel it stands for."""
 
-    def __init__(self, schema: str) -> None:
+    def __init__(self, schema: str, truth_values: bool = True) -> None:
         self.fields = ss.BLOCK_FIELDS[schema]
         self.topic, self.per_sample_topic = ss.BLOCK_OF[schema]
         self.truth = schema == ss.TRUTH_BLOCK_SCHEMA
         self.offsets = schema == ss.SAMPLE_BLOCK2_SCHEMA
         """Times as a base plus offsets (revision 2), not whole (revision 1)."""
-        self.spec = _TRUTH_FIELDS if self.truth else _SAMPLE_FIELDS
-        """The fields it is read into: the per-sample channel's."""
+        self.spec = (_SAMPLE_FIELDS if not self.truth else _TRUTH_FIELDS if truth_values
+                     else _TRUTH_COUNTED)
+        """The fields it is read into: the per-sample channel's (the truth's without its
+        values: :data:`_TRUTH_COUNTED`)."""
         self.sink = _Sink(self.spec, None)
         self.sample_bytes = sum(np.dtype(dt).itemsize for _n, dt in self.fields
                                 if dt[0] in "<>|=")
@@ -205,10 +218,11 @@ class _BlockChannel:
         stop = start + len(columns["counter"])
         dest["counter"][start:stop] = columns["counter"]
         if self.truth:
-            for j, name in enumerate(("qw", "qx", "qy", "qz")):
-                dest["q"][start:stop, j] = columns[name]
-            for j, name in enumerate(("wx", "wy", "wz")):
-                dest["omega"][start:stop, j] = columns[name]
+            if "q" in dest:
+                for j, name in enumerate(("qw", "qx", "qy", "qz")):
+                    dest["q"][start:stop, j] = columns[name]
+                for j, name in enumerate(("wx", "wy", "wz")):
+                    dest["omega"][start:stop, j] = columns[name]
             dest["log_time"][start:stop] = log_time
             return
         if self.offsets:  # revision 2: a base plus each sample's offset from it
@@ -295,9 +309,12 @@ class _Reader:
     order, into the output. A damaged chunk is skipped and named; never read as data."""
 
     def __init__(self, buf: mr.PreadFile, path: Path, check_blocks: bool = False,
-                 restore_metadata: bool = False):
+                 restore_metadata: bool = False, truth: bool = True):
         self.buf = buf
         self.path = path
+        self.truth = truth
+        """Read the ground truth's values (False: only its counter and log times,
+        :data:`_TRUTH_COUNTED`)."""
         self.check_blocks = check_blocks
         """Also check every LZ4 block's own checksum (the fast path decodes the blocks without
         it, the chunk's CRC being the check; other LZ4 readers refuse a chunk whose block
@@ -699,14 +716,14 @@ class _Reader:
             if c.id in self.blocks:
                 return
             self.check_cdr(c, schema)
-            block = _BlockChannel(schema.name)
+            block = _BlockChannel(schema.name, self.truth)
             block.sink = _Sink(block.spec, sum(self.chunk_sizes) // block.sample_bytes)
             self.blocks[c.id] = block
             return
         if schema.name == ss.SAMPLE_SCHEMA and c.topic == ss.SAMPLE_TOPIC:
             spec, dtype = _SAMPLE_FIELDS, ss.SAMPLE_RECORD
         elif schema.name == ss.TRUTH_SCHEMA and c.topic == ss.TRUTH_TOPIC:
-            spec, dtype = _TRUTH_FIELDS, ss.TRUTH_RECORD
+            spec, dtype = _TRUTH_FIELDS if self.truth else _TRUTH_COUNTED, ss.TRUTH_RECORD
         elif schema.name == ss.ROS_IMU_SCHEMA and c.topic == ss.ROS_IMU_TOPIC:
             spec, dtype = _ROS_IMU_FIELDS, ss.ROS_IMU_RECORD
         else:
@@ -1124,6 +1141,8 @@ class _Reader:
             total[c], counts[c] = int(n[rows].sum()), rows
             out[c] = {f: np.empty((total[c], *shape), dt)
                       for f, (dt, shape) in self.blocks[c].sink.spec.items()}
+            if self.blocks[c].truth and "q" not in out[c]:  # the values not kept: written
+                out[c].update(_discard(total[c]))  # by block_chunks into 56 B, not 56 B each
         kinds = {c: bc.BlockKind(b.fields, b.truth, b.offsets) for c, b in self.blocks.items()}
         work = bc.groups(table, block, n, start, _FAST_GROUP_BYTES)
         seqs = np.zeros(len(table), np.int64)
@@ -1167,7 +1186,7 @@ class _Reader:
             self.apply(items)
         for c, rows in counts.items():
             sink = self.blocks[c].sink
-            sink.arrays, sink.parts, sink.n = out[c], [], total[c]
+            sink.arrays, sink.parts, sink.n = {f: out[c][f] for f in sink.spec}, [], total[c]
             sink.messages += len(rows)
             sink.first_seq = int(seqs[rows[0]])
             sink.last_seq = int(seqs[rows[-1]]) + int(n[rows[-1]]) - 1
@@ -1782,7 +1801,8 @@ def _blocks_check_out(frame) -> str:
 
 
 def read_session(path: str | Path, *, warn: bool = True, verify: bool = True,
-                 check_blocks: bool = False, restore_metadata: bool = False) -> Session:
+                 check_blocks: bool = False, restore_metadata: bool = False,
+                 truth: bool = True) -> Session:
     """Load a session file. Raises ImucalError for files that are not imucal sessions.
 
     Every chunk's CRC is checked; a damaged chunk (or record) is skipped, never returned as
@@ -1795,12 +1815,17 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = True,
     time more). Every metadata record's own checksum is checked on every read: a damaged
     configuration is refused (:func:`_config`), another damaged record left out with a warning;
     ``restore_metadata`` (``repair``) restores one whose checksum says what it was
-    (:func:`integrity.restore`)."""
+    (:func:`integrity.restore`). ``truth=False``: a simulated session's ground truth is only
+    counted, its values never decoded (``Session.truth`` None, ``truth_left_out`` True; 56 of
+    its 68 B per sample off the read): what the truth tells of the file (its losses, its rows
+    out of order) is found from its counter and log times as when it is read whole — but for
+    rows repeated with the same counter and log time and other values, dropped as exact
+    repeats rather than as a clash (damage no writer or copy tool makes)."""
     del verify
     path = Path(path)
     src, bad_magic = _open_file(path)
     try:
-        reader = _Reader(src, path, check_blocks, restore_metadata)
+        reader = _Reader(src, path, check_blocks, restore_metadata, truth)
         if bad_magic:  # damage at the very start; the file ends as an MCAP file does
             reader.damaged.append((0, len(mr.MAGIC), "damaged magic bytes (the file's "
                                    "first 8 bytes are not MCAP's)"))
@@ -1961,6 +1986,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     s, restarts, order_note = _channel_rows(r, sample_ids, "samples", "device_time_us",
                                             host_clock=host)
     truth = None
+    truth_counter: np.ndarray | None = None
     truth_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.TRUTH_RECORD]
     truth_ids += [cid for cid, b in r.blocks.items() if b.truth]
     if len(truth_ids) > 1:
@@ -1970,7 +1996,8 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         pairs = {(int(sc[i - 1]), int(sc[i])) for i in restarts}
         t, truth_restarts, truth_note = _channel_rows(r, truth_ids, "ground-truth rows", None,
                                                       pairs)
-        if len(t["counter"]):
+        truth_counter = t["counter"]
+        if len(t["counter"]) and r.truth:
             truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"],
                           restarts=truth_restarts)
         order_note = "; ".join(n for n in (order_note, truth_note) if n)
@@ -1980,9 +2007,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     config = _config(r, path)
     metadata = dict(r.metadata)
     lost_before, lost_after = _lost_at_edges(r, sample_ids[0], metadata, s["counter"])
-    lost_messages = _lost_messages(r, metadata, s["counter"],
-                                   truth.counter if truth is not None else
-                                   np.empty(0, np.uint32) if truth_ids else None)
+    lost_messages = _lost_messages(r, metadata, s["counter"], truth_counter)
     channels = []
     for c in sorted(r.channels.values(), key=lambda c: c.id):
         schema = r.schemas.get(c.schema_id)
@@ -2004,6 +2029,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         device_time_us=s["device_time_us"],
         log_time_ns=s["log_time"],
         truth=truth,
+        truth_left_out=not r.truth and truth_counter is not None and len(truth_counter) > 0,
         truth_params=truth_params,
         poses=sorted(r.poses, key=lambda p: p.pose),
         metadata=metadata,
