@@ -187,6 +187,97 @@ def _join_rows(period_s: float, rows: int) -> int:
     return min(rows, max(RUN_JOIN_MIN_ROWS, int(round(RUN_JOIN_S / period_s))))
 
 
+CLOCK_BLOCKS = 256
+"""Blocks :func:`device_clock_rate` cuts a recording into (each a few of the host's reads)."""
+CLOCK_MIN_BLOCKS = 16
+CLOCK_MIN_BASELINE_S = 60.0
+"""The shortest span of host time, s, over which :func:`device_clock_rate` gives a rate: over
+a minute a millisecond's worth of latency left in the floor is under 20 ppm."""
+
+
+@dataclass(frozen=True)
+class DeviceClock:
+    """How fast a device's clock runs against the host's, from the whole recording."""
+
+    rate_error_ppm: float
+    """(device seconds per host second − 1) · 10⁶: positive, the device clock runs fast."""
+    rate_error_sigma_ppm: float
+    """Its 1σ, from the scatter of the least delayed arrivals about the line."""
+    baseline_s: float
+    """The span of host time it was measured over, s."""
+
+
+def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
+                      blocks: int = CLOCK_BLOCKS) -> DeviceClock | None:
+    """The device clock's rate against the host's, from the instants on the device's clock
+    (``t_device_s``, s: the fitted time base) and the host's arrival stamps (``host_time_ns``,
+    the samples' log time: a sample arrives after it was taken, by a latency that is never
+    negative, in bursts, often one stamp for a whole read). Of each of ``blocks`` blocks the
+    least delayed arrival (host − device time least) is taken; those minima lie on or above
+    the line host − t = a + b·t, b the rate of the host's clock against the device's, and
+    reach down to it wherever a read came soon after its last sample. The line is the edge of
+    their lower convex hull over the middle of the recording (the support line that leaves
+    them all above it closest on average): a straight-line fit through them instead follows
+    the sawtooth of the read phase, when the host reads at a steady period (a USB adapter's
+    latency timer) that beats with the sample period — 3 ppm over 6 minutes where the hull
+    edge is within 0.6. The device's rate error is 1/(1 + b) − 1; its 1σ is the scatter of
+    the minima above the line over the baseline's leverage (the read phase's sawtooth
+    included: on the cautious side). None when under :data:`CLOCK_MIN_BASELINE_S` of host
+    time or :data:`CLOCK_MIN_BLOCKS` blocks. Works block by block (no temporary the length
+    of the recording)."""
+    t = np.asarray(t_device_s)
+    n = t.size
+    if n != len(host_time_ns) or n < 2 * CLOCK_MIN_BLOCKS:
+        return None
+    h0 = int(host_time_ns[0])
+    k = int(min(blocks, n // 8))
+    if k < CLOCK_MIN_BLOCKS:
+        return None
+    edges = np.linspace(0, n, k + 1).astype(np.int64)
+    xs, ds = np.empty(k), np.empty(k)
+    for j in range(k):
+        a, b = int(edges[j]), int(edges[j + 1])
+        host = (np.asarray(host_time_ns[a:b]).astype(np.int64) - h0) * 1e-9
+        d = host - t[a:b]
+        i = int(np.argmin(d))
+        xs[j], ds[j] = float(t[a + i]), float(d[i])
+    baseline = (int(host_time_ns[n - 1]) - h0) * 1e-9
+    if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ds))) or \
+            baseline < CLOCK_MIN_BASELINE_S or float(xs[-1] - xs[0]) < CLOCK_MIN_BASELINE_S:
+        return None
+    slope = _lower_hull_slope(xs, ds)
+    if slope is None or not 1.0 + slope > 0:
+        return None
+    above = ds - ds[np.argmin(ds - slope * xs)] - slope * (xs - xs[np.argmin(ds - slope * xs)])
+    sxx = float(np.sum((xs - xs.mean()) ** 2))
+    sigma_b = float(np.sqrt(np.mean(above * above) / sxx)) if sxx > 0 else float("inf")
+    err = 1.0 / (1.0 + slope) - 1.0
+    return DeviceClock(float(err * 1e6), float(sigma_b / (1.0 + slope) ** 2 * 1e6),
+                       float(baseline))
+
+
+def _lower_hull_slope(x: np.ndarray, y: np.ndarray) -> float | None:
+    """The slope of the edge of the lower convex hull of the points (``x`` increasing) that
+    spans the mean of ``x``: of the lines with every point on or above them, the one closest
+    to them on average (None when the x do not increase)."""
+    if not bool(np.all(np.diff(x) > 0)):
+        return None
+    hull: list[int] = []
+    for i in range(len(x)):
+        while len(hull) >= 2:
+            a, b = hull[-2], hull[-1]
+            if (x[b] - x[a]) * (y[i] - y[a]) - (y[b] - y[a]) * (x[i] - x[a]) <= 0:
+                hull.pop()
+            else:
+                break
+        hull.append(i)
+    xm = float(np.mean(x))
+    for a, b in zip(hull[:-1], hull[1:], strict=True):
+        if x[a] <= xm <= x[b]:
+            return float((y[b] - y[a]) / (x[b] - x[a]))
+    return None
+
+
 GAP_EXTRAPOLATION_S = 0.05
 """Across a gap in the samples the rotation is not measured: a filter integrates a sample's
 rate over at most this much of the interval before it (or two nominal periods, when longer;

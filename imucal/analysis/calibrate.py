@@ -30,6 +30,7 @@ from imucal.algo.gyro_calibration import (
     move_samples,
     turn_angle_rad,
 )
+from imucal.algo.timebase import DeviceClock
 from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION as DEFAULT_CALIBRATION
 from imucal.analysis.calibrate_settings import DEFAULT_WINDOW_S
 from imucal.analysis.calibrate_settings import METHODS as METHODS
@@ -113,6 +114,9 @@ class CalibrationResult:
     """The gyro's g-sensitivity, when the poses show one (gyro bias = its intercept)."""
     gyro_closed_turns: list[dict] | None = None
     """``gyro.closed_turns`` (docs/conventions.md §3.3): the full turns the fit used."""
+    device_clock: DeviceClock | None = None
+    """The recording's device clock against the host's (``gyro.device_clock``): the rotations
+    are integrated on the device clock, so the matrix' scale takes its rate error in."""
 
     def calibration(self) -> Calibration:
         """The result as the calibration file holds it (:mod:`imucal.io.calibration_file`)."""
@@ -149,6 +153,8 @@ class CalibrationResult:
             gyro_reason=self.gyro_reason,
             gyro_g_sensitivity=_g_sensitivity_json(self.gyro_g_sensitivity),
             gyro_closed_turns=self.gyro_closed_turns,
+            gyro_device_clock=device_clock_json(self.device_clock,
+                                                self.gyro_matrix_sigma is not None),
             initial_still_s=self.init_still_s,
         )
         return Calibration(self.accel_bias, self.accel_matrix, self.gyro_bias, self.gyro_matrix,
@@ -158,6 +164,22 @@ class CalibrationResult:
     def to_json(self) -> dict:
         """The calibration file object (docs/conventions.md §3.3) with imucal's extra keys."""
         return calibration_file.to_json(self.calibration())
+
+
+def device_clock_json(clock: DeviceClock | None, scaled: bool = True) -> dict | None:
+    """``gyro.device_clock`` (docs/conventions.md §3.3): the device clock's rate error against
+    the host's, its 1σ, the host time it was measured over, and the relative error, ppm, that
+    rate puts in the matrix' scale against true (host) seconds: every turn integrates
+    1 + ε too long on a clock ε fast, so the fit's scale is 1/(1 + ε) of the sensor's
+    (``scaled`` False: no scale was fitted, the matrix is the identity, and that figure null)."""
+    if clock is None:
+        return None
+    eps = clock.rate_error_ppm * 1e-6
+    return {"rate_error_ppm": clock.rate_error_ppm,
+            "rate_error_sigma_ppm": clock.rate_error_sigma_ppm,
+            "baseline_s": clock.baseline_s,
+            "scale_error_ppm": -eps / (1.0 + eps) * 1e6 if scaled else None,
+            "reference": "host arrival stamps (the session's log times)"}
 
 
 def _g_sensitivity_json(gs: GSensitivity | None) -> dict | None:
@@ -655,6 +677,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
         model_candidates=candidates, init_still_s=det.init_still_s,
         reference_temperature_c=t_ref, gyro_reason=gyro["reason"],
         gyro_g_sensitivity=gb.g_sensitivity, gyro_closed_turns=gyro.get("closed_turns"),
+        device_clock=data.device_clock,
     )
 
 

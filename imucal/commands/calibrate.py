@@ -232,6 +232,14 @@ def _print_table(r, obj: dict) -> None:
                       "the reading at zero g, 1σ from what G·a leaves): largest "
                       + ", ".join(f"{ax} {v:.3f}" for ax, v in zip("xyz", per_g, strict=True))
                       + " deg/s per g (gyro.g_sensitivity; not applied by the file's model)")
+    clock = obj["gyro"].get("device_clock")
+    if clock is not None:
+        effect = ("" if clock["scale_error_ppm"] is None else
+                  f": the gyro scale, fitted on that clock, is {clock['scale_error_ppm']:+.0f} "
+                  "ppm off true seconds (right for recordings on this board's clock)")
+        console.print(f"  device clock {clock['rate_error_ppm']:+.1f} ± "
+                      f"{clock['rate_error_sigma_ppm']:.1f} ppm against the host's over "
+                      f"{clock['baseline_s']:.0f} s{effect} (gyro.device_clock)")
     for turn in obj["gyro"].get("closed_turns") or []:
         console.print(f"  full turn at samples {turn['start']}–{turn['end']}: "
                       f"{turn['angle_deg']:+.2f}° ({turn['closure_deg']:+.2f}° from "

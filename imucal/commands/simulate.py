@@ -86,6 +86,10 @@ def simulate_cmd(
     accel_gm: Annotated[tuple[float, float] | None, typer.Option(
         help="The same on each accelerometer axis: σ (mg) and correlation time (s).",
         show_default=False)] = None,
+    device_clock_ppm: Annotated[float | None, typer.Option(
+        help="Every scenario: how fast the board's clock (the device timestamps) runs against "
+        "the host's, ppm (an Arduino's ceramic resonator: up to ±5000; default drawn within "
+        "±1000, 0 with --ideal).", show_default=False)] = None,
     compression: CompressionOption = None,
     layout: LayoutOption = Layout.BLOCKS,
     ros_imu: RosImuFlag = False,
@@ -131,6 +135,7 @@ def simulate_cmd(
         samples_per_pose=samples_per_pose, dlpf_cfg=dlpf, accel_range_g=accel_range,
         gyro_range_dps=gyro_range, latitude_deg=latitude, gaps=gaps, errors=not ideal,
         vibration_g=vibration_g, motor_hz=motor_hz, noise=noise,
+        device_clock_error_ppm=device_clock_ppm,
         warmup=WarmupSettings(start_c=temp_from, end_c=temp_to, run=run,
                               scale_tempco_ppm_per_c=scale_tempco),
     )

@@ -90,6 +90,9 @@ class CalibrationDetails:
     poses showed one; written only then."""
     gyro_closed_turns: list[dict] | None = None
     """``gyro.closed_turns`` when the rotation fit used full turns; written only then."""
+    gyro_device_clock: dict | None = None
+    """``gyro.device_clock`` (docs/conventions.md §3.3): the recording's device clock rate
+    against the host's and what it does to the matrix; written only when measured."""
     initial_still_s: float | None = None
     """Still start the detector threshold came from, s."""
 
@@ -206,6 +209,8 @@ def to_json(cal: Calibration) -> dict[str, Any]:
         obj["gyro"]["g_sensitivity"] = d.gyro_g_sensitivity
     if d.gyro_closed_turns:
         obj["gyro"]["closed_turns"] = d.gyro_closed_turns
+    if d.gyro_device_clock is not None:
+        obj["gyro"]["device_clock"] = d.gyro_device_clock
     obj.update({
         "poses": len(d.intervals),
         "samples": d.samples,

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from imucal import mpu6050
-from imucal.algo.timebase import Timebase, fit_runs, fit_timebase
+from imucal.algo.timebase import DeviceClock, Timebase, device_clock_rate, fit_runs, fit_timebase
 from imucal.session.model import (
     HOST_STAMPED,
     SensorConfig,
@@ -89,6 +89,10 @@ class ImuData:
     gyro_read_range_dps: int | None = None
     """The full-scale range (±deg/s, ``--gyro-range``) a CSV's gyro in counts was read with;
     None for any other input (what a wrong one looks like: analysis/gyro_range_check.py)."""
+    device_clock: DeviceClock | None = None
+    """How fast the device's clock (the one ``t`` is on) runs against the host's, from a
+    session's host arrival stamps over the whole recording (:func:`session_device_clock`);
+    None without them (a CSV, a flight log, a text capture or I2C, whose times are the host's)."""
     restarts: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     """The samples (indices) at which the device restarted mid-recording (a session's
     ``restarts``): each begins a segment, after a gap in ``t`` timed by the host's clock, and
@@ -245,7 +249,26 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         ros_topic=ROS_IMU_TOPIC if any(c.get("topic") == ROS_IMU_TOPIC and c.get("messages")
                                        for c in session.channels) else None,
         restarts=np.asarray(session.restarts, np.int64),
+        device_clock=session_device_clock(session, tb.t),
     )
+
+
+DEVICE_CLOCKED = ("serial", "sim")
+"""Sources whose device times are the device's own clock (an Arduino's ``micros()``, the
+simulated board's) while the log times are the host's arrival stamps: what
+:func:`session_device_clock` compares. A text capture's (``serial-text``) and I2C's device
+times are the host's."""
+
+
+def session_device_clock(session: Session, t: np.ndarray) -> DeviceClock | None:
+    """:func:`device_clock_rate` of a session's time base ``t`` (s, on its device clock)
+    against its host log times; over the longest run when the device restarted. None unless
+    its source is one of :data:`DEVICE_CLOCKED` and its log times are at hand."""
+    if session.config.source not in DEVICE_CLOCKED or \
+            len(session.log_time_ns) != session.samples or len(t) != session.samples:
+        return None
+    run = max(session.runs(), key=lambda r: r.stop - r.start, default=slice(0, 0))
+    return device_clock_rate(t[run], session.log_time_ns[run])
 
 
 def session_timebase(session: Session, counter: np.ndarray | None = None) -> Timebase:

@@ -77,6 +77,8 @@ MAX_DURATION_S = 7 * 86400.0
 MAX_SAMPLES = 200_000_000
 """At most 200 M samples (≈ 11 GB on disk): larger is a typo, not a simulation."""
 MAX_POSES = 1000
+MAX_DEVICE_CLOCK_ERROR_PPM = 20000.0
+"""The largest board clock error simulated (``device_clock_error_ppm``), ppm: 2 %."""
 MAX_GAPS = 100_000
 
 
@@ -165,6 +167,10 @@ class SimSettings:
     """Temperature at which the drawn biases hold."""
     jitter_us: float = 30.0
     """Spread of the device timestamp's latency, µs."""
+    device_clock_error_ppm: float | None = None
+    """How fast the board's clock (its ``micros()``, the device timestamps) runs against true
+    time (the host's log times), ppm; default drawn within ±1000 (±0.1 %; an ideal sensor:
+    0). An Arduino's ceramic resonator is off by up to ±5000."""
     gaps: int = 0
     """Number of dropouts (each losing 1–50 consecutive samples) to put in the stream."""
     start_time: str = "2026-01-01T00:00:00+00:00"
@@ -216,6 +222,11 @@ class SimSettings:
             raise ImucalError("gravity must be positive (m/s²)")
         if self.gaps < 0 or self.jitter_us < 0:
             raise ImucalError("gaps and timestamp jitter cannot be negative")
+        if self.device_clock_error_ppm is not None and \
+                not abs(self.device_clock_error_ppm) <= MAX_DEVICE_CLOCK_ERROR_PPM:
+            raise ImucalError(f"--device-clock-ppm must be within ±{MAX_DEVICE_CLOCK_ERROR_PPM:g}"
+                              " ppm (a board's crystal or ceramic resonator is off by at most "
+                              "±5000)")
         if self.vibration_g is not None and not 0.0 <= self.vibration_g <= 16.0:
             raise ImucalError("--vibration-g must be within 0..16 g")
         if self.motor_hz is not None and not 10.0 <= self.motor_hz <= 480.0:
@@ -329,6 +340,11 @@ class Simulation:
             else SensorErrors.ideal()
         self.clock_error = self.rng.uniform(-0.01, 0.01) if s.errors else 0.0
         self.host_clock_error = self.rng.uniform(-1e-3, 1e-3) if s.errors else 0.0
+        """The board clock's (the device timestamps') rate error against true time (the
+        host's log times), drawn or ``device_clock_error_ppm`` (drawn anyway: the same seed
+        draws the same rest)."""
+        if s.device_clock_error_ppm is not None:
+            self.host_clock_error = s.device_clock_error_ppm * 1e-6
         self.trajectory = self._trajectory()
         self.internal_rate = INTERNAL_RATE_HZ * (1 + self.clock_error)
         self.true_rate = self.internal_rate / self.step
@@ -580,6 +596,8 @@ class Simulation:
                       "also senses the Earth's rotation earth_rate_enu",
         }
         d.update(self.errors.to_dict())
+        if s.device_clock_error_ppm is not None:  # (only when set: the files drawn as before)
+            d["device_clock_error"] = self.host_clock_error
         if self.temp_poly is not None:
             w = s.warmup
             d["temperature_model"] = {
