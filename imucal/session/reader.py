@@ -61,6 +61,16 @@ _TRUTH_FIELDS: FieldSpec = {"q": ("<f8", (4,)), "omega": ("<f8", (3,)), "counter
 _TRUTH_COUNTED: FieldSpec = {k: _TRUTH_FIELDS[k] for k in ("counter", "log_time")}
 """The ground truth's fields read when its values are not (``read_session(truth=False)``):
 what puts its rows in order and counts its losses, 12 of its 68 B per sample."""
+
+
+def _discard(n: int) -> dict[str, np.ndarray]:
+    """Writable ``q`` (n×4) and ``omega`` (n×3) float64 arrays whose rows all share one row of
+    memory: where the block-chunk workers write the ground truth's values when they are not
+    kept (``read_session(truth=False)``), without memory for them."""
+    return {name: np.lib.stride_tricks.as_strided(np.empty(k), (n, k), (0, 8))
+            for name, k in (("q", 4), ("omega", 3))}
+
+
 _HEAD = mr.RECORD_HEADER_SIZE
 """Opcode and length before every record's body."""
 _MSG_HEAD = mr.MESSAGE_BODY_HEADER_SIZE
@@ -179,29 +189,19 @@ def _row_bytes(a: np.ndarray) -> np.ndarray:
     return a.view(f"V{a.shape[1] * a.dtype.itemsize}")[:, 0]
 
 
-def _discard(n: int) -> dict[str, np.ndarray]:
-    """Writable ``q`` (n×4) and ``omega`` (n×3) float64 arrays whose rows all share one row of
-    memory: where the block-chunk workers write the ground truth's values when they are not
-    kept (``read_session(truth=False)``), without memory for them."""
-    return {name: np.lib.stride_tricks.as_strided(np.empty(k), (n, k), (0, 8))
-            for name, k in (("q", 4), ("omega", 3))}
-
-
 class _BlockChannel:
     """A block-layout channel (docs/session-format.md, "The block layout"): one message per
     chunk holds a run of samples, each field an array; read into the same fields as the
     per-sample channel it stands for."""
 
-    def __init__(self, schema: str, truth_values: bool = True) -> None:
+    def __init__(self, schema: str) -> None:
         self.fields = ss.BLOCK_FIELDS[schema]
         self.topic, self.per_sample_topic = ss.BLOCK_OF[schema]
         self.truth = schema == ss.TRUTH_BLOCK_SCHEMA
         self.offsets = schema == ss.SAMPLE_BLOCK2_SCHEMA
         """Times as a base plus offsets (revision 2), not whole (revision 1)."""
-        self.spec = (_SAMPLE_FIELDS if not self.truth else _TRUTH_FIELDS if truth_values
-                     else _TRUTH_COUNTED)
-        """The fields it is read into: the per-sample channel's (the truth's without its
-        values: :data:`_TRUTH_COUNTED`)."""
+        self.spec = _TRUTH_FIELDS if self.truth else _SAMPLE_FIELDS
+        """The fields it is read into: the per-sample channel's."""
         self.sink = _Sink(self.spec, None)
         self.sample_bytes = sum(np.dtype(dt).itemsize for _n, dt in self.fields
                                 if dt[0] in "<>|=")
@@ -716,7 +716,9 @@ class _Reader:
             if c.id in self.blocks:
                 return
             self.check_cdr(c, schema)
-            block = _BlockChannel(schema.name, self.truth)
+            block = _BlockChannel(schema.name)
+            if block.truth and not self.truth:  # its values not kept: only counted
+                block.spec = _TRUTH_COUNTED
             block.sink = _Sink(block.spec, sum(self.chunk_sizes) // block.sample_bytes)
             self.blocks[c.id] = block
             return
@@ -1141,10 +1143,11 @@ class _Reader:
             total[c], counts[c] = int(n[rows].sum()), rows
             out[c] = {f: np.empty((total[c], *shape), dt)
                       for f, (dt, shape) in self.blocks[c].sink.spec.items()}
-            if self.blocks[c].truth and "q" not in out[c]:  # the values not kept: written
-                out[c].update(_discard(total[c]))  # by block_chunks into 56 B, not 56 B each
         kinds = {c: bc.BlockKind(b.fields, b.truth, b.offsets) for c, b in self.blocks.items()}
         work = bc.groups(table, block, n, start, _FAST_GROUP_BYTES)
+        for c in counts:  # the truth's values not kept: block_chunks writes them into one row
+            if self.blocks[c].truth and "q" not in out[c]:
+                out[c].update(_discard(total[c]))
         seqs = np.zeros(len(table), np.int64)
         taken = itertools.count()
         stop = threading.Event()
