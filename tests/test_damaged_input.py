@@ -305,3 +305,17 @@ def test_demo_refuses_paths_it_would_damage(tmp_path):
     assert check_demo_folder(str(tmp_path / "new"), force=False) == tmp_path / "new"
     with pytest.raises(ImucalError, match="is empty"):
         check_demo_folder("  ", force=True)
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--height", "5000"], ("--height 5000 m needs --latitude", "normal-gravity")),
+    (["--latitude", "50", "--gravity", "9.81", "--height", "100"],
+     ("--height 100 m needs --latitude and no --gravity", "g itself")),
+    (["--heading", "30"], ("--heading 30 needs --latitude", "Earth rate")),
+])
+def test_calibrate_refuses_height_and_heading_it_would_not_use(args, words):
+    """Finding T8-2: --height without --latitude (or with --gravity) and --heading without
+    --latitude changed nothing (the heading's warning even said it was applied): refused."""
+    proc = run_here("calibrate", SAMPLES / "multi_position.mcap", *args, check=False)
+    assert_one_line_error(proc, *words)
+    assert "warning" not in proc.stderr

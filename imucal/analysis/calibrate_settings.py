@@ -162,6 +162,17 @@ class CalibrationSettings:
         if self.heading_deg is not None and not math.isfinite(self.heading_deg):
             raise ImucalError(f"--heading {self.heading_deg:g}: give the x axis' heading in "
                               "degrees clockwise from north (a finite number)")
+        if self.height_m != 0.0 and (self.latitude_deg is None or self.gravity_mps2 is not None):
+            # the height goes into the normal-gravity formula only (finding T8-2)
+            why = ("--gravity gives g itself, which the height would not change" if
+                   self.gravity_mps2 is not None else "it goes into the normal-gravity formula "
+                   "with the latitude")
+            raise ImucalError(f"--height {self.height_m:g} m needs --latitude and no --gravity: "
+                              f"{why}; give --latitude (or drop --height)")
+        if self.heading_deg is not None and self.latitude_deg is None:
+            raise ImucalError(f"--heading {self.heading_deg:g} needs --latitude: the Earth rate "
+                              "it takes off the gyro bias is Ω·cos(latitude) along north; give "
+                              "--latitude (or drop --heading)")
         for name, flag in (("window_s", "--window"), ("init_s", "--init"),
                            ("min_still_s", "--min-still")):
             value = getattr(self, name)
