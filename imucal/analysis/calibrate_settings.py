@@ -4,7 +4,7 @@ choices; kept free of the numerical imports so that the command line lists the c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import Enum
 
 from imucal.algo.clipped_stats import DEFAULT_CLIP, ClipSettings
@@ -159,6 +159,16 @@ class CalibrationSettings:
             raise ImucalError(f"--model {self.model} is for --method multi: the six-position "
                               "closed form has its own model (give --method multi, or drop "
                               "--model)")
+        if self.method == "six":  # the closed form's: refused, not ignored (finding T8-3)
+            default = {f.name: f.default for f in fields(self)}
+            multi = [flag for name, flag in (("use", "--use"), ("start", "--start"),
+                                             ("min_poses", "--min-poses"))
+                     if getattr(self, name) != default[name]]
+            if multi:
+                raise ImucalError(f"{', '.join(multi)} {'is' if len(multi) == 1 else 'are'} for "
+                                  "--method multi: the six-position closed form has no start "
+                                  "values, pose weighting or model choice (give --method "
+                                  "multi, or drop " + ("it)" if len(multi) == 1 else "them)"))
         if self.heading_deg is not None and not math.isfinite(self.heading_deg):
             raise ImucalError(f"--heading {self.heading_deg:g}: give the x axis' heading in "
                               "degrees clockwise from north (a finite number)")

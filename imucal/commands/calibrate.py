@@ -136,6 +136,26 @@ def calibrate_cmd(
         if model is not AccelModel.AUTO:
             raise ImucalError(f"--model {model.value} is for --method multi: preflight "
                               "calibrates the gyro bias only (drop --model)")
+        # every other option of the pose methods is refused too, not ignored (finding T8-3)
+        d = DEFAULT_CALIBRATION
+        given = [flag for flag, value, default in (
+            ("--gravity", gravity, None), ("--height", height, 0.0), ("--heading", heading, None),
+            ("--use", use, PoseFit(d.use)), ("--start", start, StartValues(d.start)),
+            ("--window", window, d.window_s), ("--init", init, d.init_s),
+            ("--threshold", threshold, None), ("--min-still", min_still, d.min_still_s),
+            ("--min-poses", min_poses, d.min_poses),
+            ("--selection", selection, MultiplierSelection(d.selection)),
+            ("--samples-per-pose", samples_per_pose, None),
+            ("--turn-closure", turn_closure, d.turn_closure_deg),
+            ("--no-annotations", no_annotations, False),
+            ("--export", export, None)) if value != default]
+        if given:
+            one = len(given) == 1
+            raise ImucalError(
+                f"{', '.join(given)} {'is' if one else 'are'} for the pose methods (auto, six, "
+                "multi): --method preflight estimates the gyro bias alone, from a session "
+                f"standing still (its options: --latitude, --calibration, -o, --json); drop "
+                f"{'it' if one else 'them'}")
 
         preflight_cmd(session, output, calibration, latitude, json_out, accel_unit, gyro_unit,
                       accel_range, gyro_range, imu, topic)
