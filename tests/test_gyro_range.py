@@ -167,3 +167,33 @@ def test_the_scan_integration_is_strapdowns(flight):
     for block in (1000, 1 << 14):
         got = np.concatenate([q for _, _, q in integrated_blocks(flight.gyro, flight.t, block)])
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def _si_csv(data: ImuData, path: Path) -> Path:
+    np.savetxt(path, np.c_[data.t, data.accel, data.gyro], delimiter=",",
+               header="t,ax,ay,az,gx,gy,gz", comments="", fmt="%.9g")
+    return path
+
+
+def test_a_rad_per_s_csv_read_as_deg_per_s_is_named(flight, tmp_path):
+    """Finding T8-8: rad/s read with --gyro-unit dps (57.3× too slow) got no word — the check
+    knew the range ratios 2, 4, 8 only — and a 70° attitude error on BROAD trial 01."""
+    path = _si_csv(flight, tmp_path / "rads.csv")
+    assert gyro_range_warning(load_imu(path, CsvUnits(gyro_unit="rads"))) is None
+    data = load_imu(path, CsvUnits(gyro_unit="dps"))
+    w = gyro_range_warning(data)
+    assert w is not None and "is --gyro-unit rads?" in w and "--gyro-unit dps" in w, w
+    turns = float(re.search(r"turns ([0-9.]+)×", w).group(1))  # type: ignore[union-attr]
+    assert turns == pytest.approx(np.pi / 180, rel=0.15)
+    proc = run_here("fuse", path, "--gyro-unit", "dps", "--method", "quaternion")
+    assert "is --gyro-unit rads?" in proc.stderr
+
+
+@pytest.mark.skipif(not BROAD, reason="../shared/data/broad not present")
+def test_broad_trial_01_in_rad_per_s_read_as_deg_per_s(tmp_path):
+    trial = next(f for f in BROAD if "01_" in Path(f).name)
+    d, _ = broad_trial(trial)
+    path = _si_csv(d, tmp_path / "01.csv")
+    w = gyro_range_warning(load_imu(path, CsvUnits(gyro_unit="dps")))
+    assert w is not None and "is --gyro-unit rads?" in w, w
+    # (deg/s read as rad/s is refused by the CSV's range check: 320 "rad/s")

@@ -25,6 +25,20 @@ RATIO_TOLERANCE = 0.15
 inverses) is named as that ratio."""
 
 
+UNIT_RATIO = 180.0 / math.pi
+"""deg/s read as rad/s turn the frame 57.3× too much (a fitted scale of 1/57.3), rad/s read as
+deg/s 57.3× too little (57.3): the commonest unit slip of a CSV (finding T8-8)."""
+
+
+def unit_ratio(scale: float) -> float | None:
+    """:data:`UNIT_RATIO` or its inverse when ``scale`` is within :data:`RATIO_TOLERANCE` of
+    it, else None."""
+    for r in (UNIT_RATIO, 1.0 / UNIT_RATIO):
+        if abs(scale / r - 1.0) <= RATIO_TOLERANCE:
+            return r
+    return None
+
+
 def range_ratio(scale: float) -> float | None:
     """The ratio of two MPU-6050 gyro ranges (±250 … ±2000 deg/s: 2, 4, 8, ½, ¼, ⅛) that
     ``scale`` is within :data:`RATIO_TOLERANCE` of, or None."""
@@ -76,13 +90,24 @@ def gyro_range_warning(data: ImuData) -> str | None:
                              gap_pieces(data.t, step_cap(data.rate_hz)))
     if fit is None or not fit.clear:
         return None
-    ratio = range_ratio(fit.scale)
-    if ratio is None:
-        return None
     turns = 1.0 / fit.scale
     head = (f"the gyro turns {turns:.2g}× what the accelerometer's tilt shows (a tilt misfit of "
             f"{fit.misfit_one_deg:.0f}° RMS as read, {fit.misfit_deg:.0f}° with the gyro "
             f"×{fit.scale:.3g})")
+    unit = unit_ratio(fit.scale)
+    if unit is not None and data.source == "csv" and data.gyro_read_unit in ("dps", "rads"):
+        other = "rads" if data.gyro_read_unit == "dps" else "dps"
+        if (unit > 1) == (data.gyro_read_unit == "dps"):  # read as dps: 57.3× too slow
+            return (f"{head}: is --gyro-unit {other}? It was read as --gyro-unit "
+                    f"{data.gyro_read_unit} (deg/s and rad/s are 57.3× apart), and the attitude "
+                    "of every method is off by that factor; read it again with the file's unit")
+    if unit is not None and data.source == "csv":
+        return (f"{head}: are its values in another unit than read (deg/s and rad/s are 57.3× "
+                "apart)? The attitude of every method is off by that factor; read it again "
+                "with the file's --gyro-unit")
+    ratio = range_ratio(fit.scale)
+    if ratio is None:
+        return None
     read = data.gyro_read_range_dps
     if read is not None:
         likely = int(round(read * ratio))

@@ -578,7 +578,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
                    frame_note=_frd_frame_note() if frd else None,
                    t0_s=float(t[0]) if len(t) else 0.0, load_warnings=warned,
                    gyro_read_range_dps=units.gyro_range if units.gyro_unit == "counts"
-                   else None)
+                   else None, gyro_read_unit=units.gyro_unit)
 
 
 SPARSE_TEMP_SPREAD = 2.0

@@ -86,6 +86,9 @@ class ImuData:
     t0_s: float = 0.0
     """The input's own clock at its first sample, s: a CSV's first t (``t`` is re-zeroed), so a
     reference CSV on the same clock is read on it (docs/conventions.md §3.2); 0 otherwise."""
+    gyro_read_unit: str | None = None
+    """The ``--gyro-unit`` a CSV's gyro was read in (rads, dps, counts); None for any other
+    input (a slip of deg/s for rad/s: analysis/gyro_range_check.py)."""
     gyro_read_range_dps: int | None = None
     """The full-scale range (±deg/s, ``--gyro-range``) a CSV's gyro in counts was read with;
     None for any other input (what a wrong one looks like: analysis/gyro_range_check.py)."""

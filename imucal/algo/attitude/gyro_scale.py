@@ -26,9 +26,11 @@ import numpy as np
 
 from imucal.algo import quaternion as quat
 
-GRID = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0, 4.0, 8.0, 16.0)
-"""The scales the misfit is evaluated at before the refinement (the range ratios and one
-beyond, so that a minimum at a ratio is seen inside the grid)."""
+GRID = (1 / 128, 1 / 64, 1 / 32, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0,
+        64.0, 128.0)
+"""The scales the misfit is evaluated at before the refinement: the range ratios (2, 4, 8 and
+their inverses), the unit slip deg/s ↔ rad/s (57.3, between 32 and 64; finding T8-8) and one
+beyond, so that a minimum at either is seen inside the grid."""
 
 
 REFINE_STEPS = 6
