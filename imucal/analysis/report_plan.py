@@ -36,6 +36,8 @@ class ReportContent:
     calibration_note: str | None = None
     """Why there is no calibration, when one was tried."""
     drift: DriftResult | None = None
+    drift_note: str | None = None
+    """Why a still recording has no drift and noise section: drift's refusal (finding T8-1)."""
     fused: list[tuple[FuseResult, float | None]] = field(default_factory=list)
     """Attitude results and their inclination RMSE against the truth (deg), when known."""
     q_true: np.ndarray | None = None
@@ -107,14 +109,18 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
         # (not for a still recording's table: it shows no attitude whatever the calibration)
         step("calibrating")
         content.calibration, content.calibration_note = try_calibrate(raw)
-    if still >= STILL_FRACTION and raw.n >= 1000 and not table_only:
+    if still >= STILL_FRACTION and raw.n < DRIFT_MIN_SAMPLES and not table_only:
+        content.drift_note = (f"{raw.n:,} samples, under the {DRIFT_MIN_SAMPLES:,} the report "
+                              "analyses drift and noise on; record longer")
+    if still >= STILL_FRACTION and raw.n >= DRIFT_MIN_SAMPLES and not table_only:
         from imucal.analysis.drift import drift
 
         step("drift and Allan deviation")
         try:
             content.drift = drift(data)
-        except ImucalError:
-            content.drift = None  # e.g. a flight log whose gaps leave no whole window
+        except ImucalError as exc:  # e.g. a flight log whose gaps leave no whole window:
+            content.drift = None  # said where the section would be, not dropped (T8-1)
+            content.drift_note = _drift_refusal(str(exc), raw)
         step("temperature model")
         content.tempcal = try_tempcal(raw)
     moving = still < STILL_FRACTION and content.calibration is None
@@ -133,6 +139,18 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
         step("gain sweep")
         content.sweep = sweep(data, content.fused[0][0].method, None, q_true)
     return content
+
+
+DRIFT_MIN_SAMPLES = 1000
+"""A still recording shorter than this gets no drift and noise section (a note says so)."""
+
+
+def _drift_refusal(why: str, raw: ImuData) -> str:
+    """Drift's refusal as the report says it: with the gaps that caused it, when there are
+    any, and ``imucal drift`` for the fix its words name."""
+    gaps = len(raw.gaps)
+    where = f" ({gaps:,} gaps in {raw.n:,} samples)" if gaps else ""
+    return f"imucal drift refuses this recording{where}: {why}"
 
 
 def still_fraction_of_counts(counts: SessionCounts) -> float:

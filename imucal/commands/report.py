@@ -134,6 +134,8 @@ def report_cmd(
                   + (f" and {escape(str(summary))}" if summary else ""))
     if content.calibration_note and content.calibration is None and raw.poses:
         console.print(f"  note: no calibration section: {escape(content.calibration_note)}")
+    if content.drift_note:
+        console.print(f"  note: no drift and noise section: {escape(content.drift_note)}")
 
 
 def _table_of_counts(session: Path, output: Path, calibration: Path | None,

@@ -102,6 +102,12 @@ def calibration_sections(report: Report, result, prefix: str = "") -> None:
 _UNITS = {"accel": ("m/s²", 1e3 / G0, "mg"), "gyro": ("rad/s", 180 / math.pi, "deg/s")}
 
 
+def no_drift_section(report: Report, why: str, prefix: str = "") -> None:
+    """The drift section of a still recording drift refused: why, in its place."""
+    s = report.add(Section(f"{prefix}allan", "Allan deviation and noise parameters"))
+    s.text(f"Not computed: {why}")
+
+
 def drift_sections(report: Report, result, data, prefix: str = "") -> None:
     s = report.add(Section(f"{prefix}allan", "Allan deviation and noise parameters"))
     svgs = []

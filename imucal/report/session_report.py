@@ -30,6 +30,8 @@ def add_sections(report: Report, c: ReportContent, prefix: str = "") -> None:
         builder.tempcal_section(report, c.tempcal, prefix)
     if c.drift is not None:
         builder.drift_sections(report, c.drift, c.data, prefix)
+    elif c.drift_note:  # still, but drift refused it: said in the section's place (T8-1)
+        builder.no_drift_section(report, c.drift_note, prefix)
     for i, (fused, rmse) in enumerate(c.fused):
         builder.attitude_section(report, c.data, fused, c.q_true, rmse, f"{prefix}{i}")
     if c.sweep is not None:
