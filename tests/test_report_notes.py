@@ -44,3 +44,31 @@ def test_the_px4_log_of_the_finding(tmp_path):
     html = (tmp_path / "ulg.html").read_text()
     assert "Not computed" in html and "665 gaps" in html
 
+
+def test_an_unresolved_noise_term_is_its_upper_bound_in_the_report(tmp_path):
+    """Finding T8-4: drift shows `≤ 1.24e-03` (not resolved, an upper bound) where the report
+    showed "—" (no such term), the summary an empty value without a note, and the Kalibr line
+    the bound as if fitted."""
+    from imucal.analysis.drift import drift
+    from imucal.report.session_report import summary_rows
+
+    raw = load_imu(ROOT / "sample_logs" / "static.mcap")
+    c = analyse(raw)
+    assert c.drift is not None
+    bounds = [(s, t, ax, ub) for s in ("accel", "gyro")
+              for t in ("white", "random_walk", "bias_instability")
+              for ax, ub in zip("xyz", c.drift.sensors[s].upper_bounds(t), strict=True)
+              if ub is not None]
+    assert bounds, "the sample log resolves every term: the test needs one that it does not"
+    sensor, term, ax, ub = bounds[0]
+    rep = Report("r", "")
+    add_sections(rep, c)
+    html = rep.render()
+    assert f"≤ {ub:.3e}" in html and "not resolved" in html
+    rows = {(r[2], r[3]): r for r in summary_rows(c, "static.mcap")}
+    row = rows[(f"{sensor}_{term}", ax)]
+    assert row[4] == "" and f"at most {ub:.3g}" in row[6], row
+    k = drift(raw).kalibr()  # its accelerometer random walk is the x axis' bound
+    assert any(n.startswith("accelerometer_random_walk: an upper bound") for n in k["notes"])
+    assert f"≤ {k['accelerometer_random_walk']:.3e} m/s³/√Hz" in html
+    assert "≤ : an upper bound" in html

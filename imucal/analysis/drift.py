@@ -146,6 +146,12 @@ class SensorDrift:
     def term(self, name: str) -> list[float | None]:
         return [f.terms[name].value for f in self.fits]
 
+    def upper_bounds(self, name: str) -> list[float | None]:
+        """Per axis, the term's upper bound where the curve does not resolve it (from the
+        longest τ), else None."""
+        return [f.terms[name].upper_bound if f.terms[name].value is None else None
+                for f in self.fits]
+
     def ranges(self, name: str) -> list:
         return [f.terms[name].tau_range for f in self.fits]
 

@@ -112,6 +112,7 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
     s = report.add(Section(f"{prefix}allan", "Allan deviation and noise parameters"))
     svgs = []
     rows = []
+    bounded = False
     for name in ("gyro", "accel"):
         sd = result.sensors[name]
         a = sd.allan
@@ -124,7 +125,11 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
                             ("random_walk", "random walk"), ("quantization", "quantisation")):
             vals = sd.term(term)
             rng = sd.ranges(term)
-            rows.append([f"{name} {label}"] + [_f(v, "%.3e") for v in vals]
+            # a term the curve does not resolve: its upper bound, as drift shows it (T8-4)
+            cells = [_f(v, "%.3e") if v is not None or ub is None else f"≤ {ub:.3e}"
+                     for v, ub in zip(vals, sd.upper_bounds(term), strict=True)]
+            bounded |= any(c.startswith("≤") for c in cells)
+            rows.append([f"{name} {label}"] + cells
                         + ["; ".join("—" if r is None else f"{r[0]:.3g}–{r[1]:.3g} s" for r in rng)])
         if any(v is not None for v in sd.term("gauss_markov")):  # a hump the fit shows
             rows.append([f"{name} Gauss–Markov σ (τc)"]
@@ -135,12 +140,21 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
                                      for r in sd.ranges("gauss_markov"))])
     s.plots(svgs)
     s.table(["parameter (SI units)", "x", "y", "z", "τ range used"], rows)
+    if bounded:
+        s.text("≤ : not resolved (the recording is too short), an upper bound from the longest "
+               "τ; — : the curve does not show the term.", "note")
     k = result.kalibr()
-    s.text(f"Kalibr (worst axis): accelerometer {_f(k['accelerometer_noise_density'], '%.3e')} "
-           f"m/s²/√Hz, {_f(k['accelerometer_random_walk'], '%.3e')} m/s³/√Hz; gyroscope "
-           f"{_f(k['gyroscope_noise_density'], '%.3e')} rad/s/√Hz, "
-           f"{_f(k['gyroscope_random_walk'], '%.3e')} rad/s²/√Hz; update rate "
-           f"{k['update_rate']:.4g} Hz.")
+    upper = {n.split(":", 1)[0] for n in k["notes"] if ": an upper bound" in n}
+
+    def kv(key: str) -> str:  # an upper bound marked as one, as Kalibr's imu.yaml does
+        return ("≤ " if key in upper else "") + _f(k[key], "%.3e")
+
+    s.text(f"Kalibr (worst axis): accelerometer {kv('accelerometer_noise_density')} "
+           f"m/s²/√Hz, {kv('accelerometer_random_walk')} m/s³/√Hz; gyroscope "
+           f"{kv('gyroscope_noise_density')} rad/s/√Hz, "
+           f"{kv('gyroscope_random_walk')} rad/s²/√Hz; update rate "
+           f"{k['update_rate']:.4g} Hz" + (" (≤ : an upper bound, not resolved: record "
+                                             "longer)." if upper else "."))
     s.text("; ".join(result.fit_start_lines()) + ".")
     d = report.add(Section(f"{prefix}drift", "Drift over time and against temperature"))
     svgs = []

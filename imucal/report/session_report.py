@@ -150,8 +150,26 @@ def summary_rows(c: ReportContent, source: str = "") -> list[list]:
              if result is not None and result.warnings}
     attitude = {f"{fused.method}_inclination_rmse": "; ".join(fused.warnings)
                 for fused, _ in c.fused if fused.warnings}  # each method's row its own
-    return [[*r, attitude.get(r[2], "") if r[1] == "attitude" else notes.get(r[1], "")]
+    bounds = _noise_bounds(c)
+    return [[*r, attitude.get(r[2], "") if r[1] == "attitude" else
+             "; ".join(n for n in (bounds.get((r[2], r[3]), ""), notes.get(r[1], "")) if n)]
             for r in rows]
+
+
+def _noise_bounds(c: ReportContent) -> dict[tuple[str, str], str]:
+    """(name, axis) → the note of a noise term the Allan curve does not resolve: its upper
+    bound (the value cell stays empty: not a measurement; finding T8-4)."""
+    out: dict[tuple[str, str], str] = {}
+    if c.drift is None:
+        return out
+    for sensor in ("accel", "gyro"):
+        sd = c.drift.sensors[sensor]
+        for term in ("white", "random_walk", "bias_instability"):
+            for ax, ub in zip("xyz", sd.upper_bounds(term), strict=True):
+                if ub is not None:
+                    out[(f"{sensor}_{term}", ax)] = (f"not resolved (the recording is too "
+                                                     f"short): at most {ub:.3g}; record longer")
+    return out
 
 
 def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
