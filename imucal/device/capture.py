@@ -276,7 +276,7 @@ def record(source, path: Path, duration: float | None = None,
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
     finally:
-        _finish(source, rec)
+        _finish(source, rec, duration)
     return rec.stats
 
 
@@ -297,12 +297,16 @@ def within_duration(ch: Chunk, first_dev_us: int | None, duration_s: float,
                  ch.events), True
 
 
-def _finish(source, rec: Recorder) -> None:
+def _finish(source, rec: Recorder, duration: float | None = None) -> None:
     """However a recording ends (:func:`record`, :func:`guided`): what the source held back
-    to judge against the next sample (text lines) recorded, the source closed and the file
-    closed valid."""
+    to judge against the next sample (text lines) recorded — with a ``duration``, only its
+    part inside it (:func:`within_duration`: the line held back when the duration was
+    reached came after it, and taken it stood past the end, after the lines cut there, a
+    dropped sample; finding T8-6) — the source closed and the file closed valid."""
     tail = getattr(source, "flush", None)
     ch = tail() if tail is not None else None
+    if ch is not None and duration is not None:
+        ch, _ = within_duration(ch, rec.first_dev, duration)
     if ch is not None:
         rec.add(ch)
     source.close()

@@ -245,6 +245,11 @@ class SerialTextSource:
         """A line whose sample number went back: the sketch restarted if the next line goes on
         from it (a garbled digit does not), else it is refused."""
         self._restarted: set[tuple[int, int]] = set()
+        self._parsed = False
+        """A line has parsed as numbers (a sample, or a candidate for one)."""
+        self._bad_before = 0
+        """Lines refused before the first that parsed (a sketch's banner): the first sample's
+        counter goes on from them, so no gap counts them as dropped (finding T8-6)."""
         """(sample number, device stamp) of the accepted lines that begin a run."""
         self.config = SensorConfig(accel_range_g=accel_range_g, gyro_range_dps=gyro_range_dps,
                                    dlpf_cfg=-1, smplrt_div=0, rate_hz=rate_hz,
@@ -275,7 +280,7 @@ class SerialTextSource:
         self.partial = lines.pop()
         lines = [ln for ln in lines if ln.strip()]
         stamps = self._stamps(len(lines))
-        bad0 = self.bad_lines
+        bad0, before0 = self.bad_lines, self._bad_before
         rows: list[tuple[int, tuple[int, ...], tuple[int, int]]] = []
         for ln, stamp in zip(lines, stamps, strict=True):
             index = self.n  # every line received counts: a refused one is a loss
@@ -283,12 +288,19 @@ class SerialTextSource:
             v = sp.parse_text_line(ln.decode("ascii", "replace"), max_fields=8)
             if v is None:
                 self.bad_lines += 1
+                if not self._parsed:  # before the first sample (a sketch's banner): no loss
+                    self._bad_before += 1
                 continue
+            self._parsed = True
             rows.extend(self._check(index, v, stamp))
         events = []
-        if self.bad_lines > bad0:
-            events.append(f"{self.bad_lines} text line(s) refused so far (malformed or "
-                          "implausible); counted as dropped")
+        lost = self.bad_lines - self._bad_before
+        if lost > bad0 - before0:
+            events.append(f"{lost} text line(s) refused so far (malformed or implausible); "
+                          "counted as dropped")
+        elif self._bad_before > before0:  # before the first sample: no counter counts them
+            events.append(f"{self._bad_before} text line(s) before the first sample refused (a "
+                          "sketch's banner?): not samples, not counted as dropped")
         if not rows:
             return Chunk(np.zeros((0, 7), np.int16), np.zeros(0, np.uint32),
                          np.zeros(0, np.uint64), np.zeros(0, np.uint64), events) if events \

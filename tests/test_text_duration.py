@@ -1,0 +1,104 @@
+"""Finding T8-6: a text capture with --duration took, at its end, the line the source held back
+for its neighbour check — a line past the duration, after the lines cut there — so every timed
+text capture ended with a false dropped sample and one sample past the end; and a sketch's
+banner lines, refused before the first sample, were said to be "counted as dropped" while the
+count said 0."""
+
+from __future__ import annotations
+
+import os
+import time
+import tty
+
+import numpy as np
+from fakes import FakeArduino
+
+from imucal.device import capture as cap
+from imucal.device.sources import Chunk, SerialTextSource
+from imucal.session.model import SensorConfig
+from imucal.session.reader import read_session
+
+
+class _HoldingSource:
+    """Samples every 10 ms in reads of 10, the newest of each held back (as the text source
+    holds a line to judge it against the next one) and given by ``flush`` at the end."""
+
+    def __init__(self) -> None:
+        self.config = SensorConfig(source="serial-text", rate_hz=100.0)
+        self.k = 0
+        self.held: int | None = None
+
+    def _chunk(self, rows: list[int]) -> Chunk:
+        n = len(rows)
+        raw = np.zeros((n, 7), np.int16)
+        raw[:, 2] = 16384
+        r = np.array(rows, np.int64)
+        return Chunk(raw, r.astype(np.uint32), (r * 10_000).astype(np.uint64),
+                     (1_700_000_000_000_000_000 + r * 10_000_000).astype(np.uint64))
+
+    def read(self, timeout: float = 0.1) -> Chunk:
+        new = list(range(self.k, self.k + 10))
+        self.k += 10
+        out = ([self.held] if self.held is not None else []) + new[:-1]
+        self.held = new[-1]
+        return self._chunk(out)
+
+    def flush(self) -> Chunk | None:
+        held, self.held = self.held, None
+        return None if held is None else self._chunk([held])
+
+    def close(self) -> None:
+        pass
+
+
+def test_the_held_back_line_past_the_duration_is_not_taken(tmp_path):
+    stats = cap.record(_HoldingSource(), tmp_path / "t.mcap", duration=1.0)
+    s = read_session(tmp_path / "t.mcap")
+    assert stats.ended_by == "duration" and stats.dropped == 0 and s.dropped == 0
+    assert s.counter.tolist() == list(range(100))  # the samples < 1 s after the first
+    assert int(s.device_time_us[-1]) - int(s.device_time_us[0]) < 1_000_000
+
+
+def test_a_timed_text_capture_ends_contiguous(tmp_path):
+    raw = np.zeros((2000, 7), np.int16)
+    raw[:, 4] = np.arange(2000) - 10000  # gx: the line number, as the tester's sketch had it
+    raw[:, 2] = 16384
+    fake = FakeArduino(raw, 100.0, text=True)
+    src = SerialTextSource(fake.port, 115200, 2, 250, 100.0)
+    fake.start()
+    stats = cap.record(src, tmp_path / "text.mcap", duration=2.0)
+    fake.close()
+    s = read_session(tmp_path / "text.mcap")
+    assert stats.ended_by == "duration" and stats.dropped == 0 and s.dropped == 0, stats
+    gx = s.raw[:, 4].astype(int)
+    assert np.all(np.diff(gx) == 1), gx  # no line lost at the end
+    assert int(s.device_time_us[-1]) - int(s.device_time_us[0]) < 2_000_000
+
+
+def test_banner_lines_are_not_said_to_be_dropped():
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    src = SerialTextSource(os.ttyname(slave), 115200, 2, 250, 100.0)
+    try:
+        os.write(master, b"Initializing I2C devices...\r\nTesting device connections...\r\n"
+                         b"MPU6050 connection successful\r\n")
+        lines = b"".join(b"a/g:\t%d\t0\t16384\t0\t0\t0\r\n" % k for k in range(20))
+        os.write(master, lines)
+        time.sleep(0.2)
+        events = []
+        for _ in range(5):
+            ch = src.read(0.2)
+            if ch is not None:
+                events += ch.events
+        said = " ".join(events)
+        assert "3 text line(s) before the first sample refused" in said, said
+        assert "; counted as dropped" not in said
+        os.write(master, b"garbage line\r\n" + b"a/g:\t20\t0\t16384\t0\t0\t0\r\n")
+        time.sleep(0.2)
+        ch = src.read(0.2)
+        assert ch is not None and "1 text line(s) refused so far" in " ".join(ch.events) and \
+            "; counted as dropped" in " ".join(ch.events)
+    finally:
+        src.close()
+        os.close(master)
+        os.close(slave)
