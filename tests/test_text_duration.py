@@ -102,3 +102,38 @@ def test_banner_lines_are_not_said_to_be_dropped():
         src.close()
         os.close(master)
         os.close(slave)
+
+
+def test_a_sketch_printing_decimals_is_refused_and_leaves_no_file(tmp_path):
+    """Finding T8-12: a sketch printing g and deg/s as decimals had every line refused for as
+    long as it ran, the capture ending with exit 0 and a 0-sample session."""
+    import threading
+
+    from conftest import assert_one_line_error, run_here
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    stop = threading.Event()
+
+    def sketch() -> None:
+        while not stop.is_set():
+            try:
+                os.write(master, b"-0.020,0.010,0.998,0.12,-0.30,0.05\r\n")
+            except OSError:
+                return
+            time.sleep(0.002)
+
+    t = threading.Thread(target=sketch, daemon=True)
+    t.start()
+    out = tmp_path / "float.mcap"
+    try:
+        proc = run_here("capture", "--source", "serial", "--port", os.ttyname(slave),
+                        "--format", "text", "--rate", "100", "--duration", "30", "-o", out,
+                        check=False)
+    finally:
+        stop.set()
+        t.join(2)
+        os.close(master)
+        os.close(slave)
+    assert_one_line_error(proc, "hold no sample", "decimal numbers", "--accel-unit g")
+    assert not out.exists()

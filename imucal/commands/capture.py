@@ -92,6 +92,7 @@ def capture_cmd(
     from imucal.device.sources import (
         AnySource,
         I2CSource,
+        NoSamplesInLines,
         SerialBinarySource,
         SerialTextSource,
         SimSource,
@@ -209,6 +210,11 @@ def capture_cmd(
     except KeyboardInterrupt:  # Ctrl-C outside the recording loop (which stops cleanly)
         raise Interrupted(f"what was recorded is in {target}" if target.exists()
                           else "nothing was recorded") from None
+    except NoSamplesInLines:  # no sample at all: no empty recording left (finding T8-12)
+        target.unlink(missing_ok=True)
+        if held is not None:
+            held.close()
+        raise
     if target != output:
         import os
 

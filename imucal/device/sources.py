@@ -3,6 +3,7 @@ sketch printing text lines, an MPU-6050 on Linux I2C, and the simulator in real 
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass, field
 
@@ -16,6 +17,17 @@ from imucal.session.model import SensorConfig
 
 class DeviceGone(Exception):
     """The device vanished (USB unplugged, port closed): end the capture cleanly."""
+
+
+class NoSamplesInLines(ImucalError):
+    """A text capture whose first lines hold no sample at all (a sketch printing g and deg/s
+    as decimals): refused, its empty recording removed (finding T8-12)."""
+
+
+TEXT_LINES_WITHOUT_SAMPLE = 100
+"""Lines refused in a row before the first sample after which a text capture is refused: a
+sketch's banner is a few lines, this is a second of a sketch printing at 100 Hz."""
+_DECIMALS = re.compile(r"-?\d+\.\d+")
 
 
 @dataclass
@@ -247,6 +259,7 @@ class SerialTextSource:
         self._restarted: set[tuple[int, int]] = set()
         self._parsed = False
         """A line has parsed as numbers (a sample, or a candidate for one)."""
+        self._last_refused = ""
         self._bad_before = 0
         """Lines refused before the first that parsed (a sketch's banner): the first sample's
         counter goes on from them, so no gap counts them as dropped (finding T8-6)."""
@@ -285,11 +298,15 @@ class SerialTextSource:
         for ln, stamp in zip(lines, stamps, strict=True):
             index = self.n  # every line received counts: a refused one is a loss
             self.n += 1
-            v = sp.parse_text_line(ln.decode("ascii", "replace"), max_fields=8)
+            text = ln.decode("ascii", "replace")
+            v = sp.parse_text_line(text, max_fields=8)
             if v is None:
                 self.bad_lines += 1
                 if not self._parsed:  # before the first sample (a sketch's banner): no loss
                     self._bad_before += 1
+                    self._last_refused = text.strip()
+                    if self._bad_before >= TEXT_LINES_WITHOUT_SAMPLE:
+                        raise NoSamplesInLines(_no_samples(self._bad_before, text.strip()))
                 continue
             self._parsed = True
             rows.extend(self._check(index, v, stamp))
@@ -597,6 +614,21 @@ def _slice_block(b, sel):
 
     return SimBlock(b.raw[sel], b.counter[sel], b.device_time_us[sel], b.log_time_ns[sel],
                     b.q[sel], b.omega[sel], b.t[sel])
+
+
+def _no_samples(n: int, line: str) -> str:
+    """Why a text capture is refused when its first ``n`` lines hold no sample (``line``: the
+    last of them)."""
+    shown = line if len(line) <= 60 else line[:57] + "…"
+    if len(_DECIMALS.findall(line)) >= 3:
+        return (f"the first {n} lines from the port hold no sample: they hold decimal numbers "
+                f"({shown!r}), while --format text reads the raw int16 counts (ax ay az gx gy gz "
+                "[temp]); print the raw registers (i2cdevlib's MPU6050_raw example), or save "
+                "the output as a CSV (t,ax,ay,az,gx,gy,gz) and read it with --accel-unit g "
+                "--gyro-unit dps")
+    return (f"the first {n} lines from the port hold no sample ({shown!r}): --format text reads "
+            "lines of 6 or 7 integers, the raw counts ax ay az gx gy gz [temp] (after a label "
+            "such as 'a/g:' if any); check the sketch's output and --baud")
 
 
 def _read_available(ser, timeout: float) -> bytes:
