@@ -303,7 +303,9 @@ def test_report_summary_csv_carries_the_sensor_moved_caveat(tmp_path):
             assert all(r[6].startswith("the sensor moved (e.g. at t = 9") for r in noise), noise
             assert "the sensor moved" in html
         else:
-            assert all(r[6] == "" for r in noise) and "the sensor moved" not in html
+            # (but a term the curve does not resolve: its upper bound, finding T8-4)
+            assert all(r[6] == "" or r[6].startswith("not resolved") for r in noise)
+            assert "the sensor moved" not in html
 
 
 # ----------------------------------------------------------------------------- Ctrl-C

@@ -152,7 +152,7 @@ def summary_rows(c: ReportContent, source: str = "") -> list[list]:
                 for fused, _ in c.fused if fused.warnings}  # each method's row its own
     bounds = _noise_bounds(c)
     return [[*r, attitude.get(r[2], "") if r[1] == "attitude" else
-             "; ".join(n for n in (bounds.get((r[2], r[3]), ""), notes.get(r[1], "")) if n)]
+             "; ".join(n for n in (notes.get(r[1], ""), bounds.get((r[2], r[3]), "")) if n)]
             for r in rows]
 
 
