@@ -422,6 +422,7 @@ def _sample_instants(t: np.ndarray, path: Path, df: pd.DataFrame
     d = np.diff(t)
     if not d.size or (d > 0).all():
         return t, None
+    _stopped_clock(t, d, path)
     from imucal.algo.timebase import COARSER, FEW, GAP, quantised_timebase
 
     qt = quantised_timebase(t)
@@ -482,6 +483,30 @@ def _stray_cause(periods: tuple[float, float] | None) -> str:
     return (f"the clock's rate changes, {_duration(a)} per row over the first third of the "
             f"rows and {_duration(b)} over the last ({(b / a - 1) * 100:+.2g} %), and no two "
             "straight lines hold it")
+
+
+STOPPED_ROWS = 10
+"""Rows in a row sharing one t at the end of a file: a clock that stopped (a saturated stamp),
+not a coarse one — such a clock at the sample period repeats a stamp once now and then."""
+
+
+def _stopped_clock(t: np.ndarray, d: np.ndarray, path: Path) -> None:
+    """Refuse a t that never advances (every row the same: a stuck or saturated logger clock),
+    or stops advancing for its last :data:`STOPPED_ROWS` rows or more, in one line naming
+    that (finding T8-20: the first was an internal error, the second read as a coarse clock)."""
+    if not (d == 0).all():
+        moving = np.flatnonzero(d != 0)
+        last = int(moving[-1]) + 1 if moving.size else 0  # the first row of the final run
+        if len(t) - last < STOPPED_ROWS or (d[moving] < 0).any():
+            return
+        raise ImucalError(
+            f"{path}: t stops advancing at line {last + 2}: it is {t[last]:.6g} on the last "
+            f"{len(t) - last:,} rows (the clock stopped, or its stamp saturated); t must "
+            "increase from row to row — cut the file there, or log micros() or the sample "
+            "number")
+    raise ImucalError(
+        f"{path}: t is {t[0]:.6g} on every row (the clock did not advance, or its stamp "
+        "saturated): t must increase from row to row — log micros() or the sample number")
 
 
 def _coarse_stamps(t: np.ndarray, path: Path) -> None:

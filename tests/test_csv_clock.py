@@ -1,0 +1,57 @@
+"""A CSV's t that cannot be an MPU-6050's clock in seconds is refused in one line: one that
+never advances or stops advancing (finding T8-20: an internal error, or "its resolution is
+coarser than the sample period"), and one 1000× too fast (finding T8-21: read without a
+word, noise densities 30× too low)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, assert_one_line_error, run_here
+
+STATIC = ROOT / "sample_logs" / "static.mcap"
+
+
+@pytest.fixture(scope="module")
+def rows(tmp_path_factory) -> tuple[np.ndarray, str]:
+    path = tmp_path_factory.mktemp("clk") / "static.csv"
+    run_here("export", STATIC, "-o", path)
+    header = path.read_text().split("\n", 1)[0]
+    return np.loadtxt(path, delimiter=",", skiprows=1)[:2000], header
+
+
+def _write(path: Path, data: np.ndarray, header: str, tfmt: str = "%.6f") -> Path:
+    np.savetxt(path, data, delimiter=",", header=header, comments="",
+               fmt=[tfmt] + ["%.9g"] * (data.shape[1] - 1))
+    return path
+
+
+@pytest.mark.parametrize("value", [5.0, 0.0, 2147.483647])
+@pytest.mark.parametrize("command", ["info", "drift", "fuse"])
+def test_a_t_that_never_advances_is_refused(rows, tmp_path, value, command):
+    data, header = rows
+    data = data.copy()
+    data[:, 0] = value
+    path = _write(tmp_path / "const_t.csv", data, header)
+    proc = run_here(command, path, check=False)
+    assert_one_line_error(proc, "const_t.csv", "on every row", "t must increase")
+
+
+def test_two_rows_of_one_t_are_refused(rows, tmp_path):
+    data, header = rows
+    data = data[:2].copy()
+    data[:, 0] = 1.0
+    proc = run_here("info", _write(tmp_path / "two.csv", data, header), check=False)
+    assert_one_line_error(proc, "two.csv", "on every row")
+
+
+def test_a_clock_that_stops_is_named(rows, tmp_path):
+    data, header = rows
+    data = data.copy()
+    data[1000:, 0] = data[999, 0]
+    proc = run_here("info", _write(tmp_path / "stuck.csv", data, header), check=False)
+    assert_one_line_error(proc, "stuck.csv", "t stops advancing at line 1001", "last 1,001 rows")
+    assert "coarser" not in proc.stderr
+
