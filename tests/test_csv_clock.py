@@ -55,3 +55,20 @@ def test_a_clock_that_stops_is_named(rows, tmp_path):
     assert_one_line_error(proc, "stuck.csv", "t stops advancing at line 1001", "last 1,001 rows")
     assert "coarser" not in proc.stderr
 
+
+@pytest.mark.parametrize(("factor", "fmt"), [(1e-3, "%.9f"), (1e-5, "%.12f")])
+def test_a_t_1000_times_too_fast_is_refused(rows, tmp_path, factor, fmt):
+    data, header = rows
+    data = data.copy()
+    data[:, 0] *= factor
+    path = _write(tmp_path / "fast.csv", data, header, fmt)
+    for command in ("info", "drift"):
+        proc = run_here(command, path, check=False)
+        assert_one_line_error(proc, "fast.csv", "above the MPU-6050's fastest", "multiply")
+
+
+def test_an_8_khz_csv_is_still_read(rows, tmp_path):
+    data, header = rows
+    data = data.copy()
+    data[:, 0] = np.arange(len(data)) / 7900.0
+    run_here("info", _write(tmp_path / "fast_ok.csv", data, header, "%.9f"))

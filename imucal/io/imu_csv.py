@@ -827,10 +827,22 @@ def check_rate_changes(t: np.ndarray, path: Path) -> None:
         "at the wrong period — split the file at those times, or resample it to one rate")
 
 
+MAX_CSV_RATE_HZ = 8000.0
+"""The fastest an MPU-6050 samples (its gyro output rate with DLPF_CFG 0): a CSV's rows closer
+than this in t are not its samples in seconds (finding T8-21)."""
+
+
 def check_rate(rate_hz: float, path: Path) -> None:
     """Refuse a sample rate below what an MPU-6050 can run at (:data:`mpu6050.MIN_RATE_HZ`):
     a t column in milliseconds (or microseconds) reads as 1000× (10⁶×) too slow, and every
-    figure after it (noise densities, filter gains, drift per hour) would be wrong."""
+    figure after it (noise densities, filter gains, drift per hour) would be wrong — or above
+    it (:data:`MAX_CSV_RATE_HZ`): t divided by 1000 once too often reads 1000× too fast."""
+    if math.isfinite(rate_hz) and rate_hz > MAX_CSV_RATE_HZ:
+        raise ImucalError(
+            f"{path}: the rows are {_duration(1.0 / rate_hz)} apart in t, a rate of "
+            f"{rate_hz:.4g} Hz, above the MPU-6050's fastest ({MAX_CSV_RATE_HZ:g} Hz, its "
+            "gyro with DLPF_CFG 0): t must be in seconds — if it was divided by 1000 once too "
+            "often (milliseconds taken for microseconds), multiply it by 1000")
     if math.isfinite(rate_hz) and rate_hz < mpu6050.MIN_RATE_HZ:
         period = 1.0 / rate_hz
         raise ImucalError(
