@@ -163,6 +163,13 @@ def calibrate_cmd(
     if calibration is not None:
         raise ImucalError("--calibration is for --method preflight (the calibration whose gyro "
                           "bias it replaces)")
+    dropped = _temperature_model_at(output)
+    if dropped is not None and not force:  # a warm-up's fit, lost without a word (T8-18)
+        raise ImucalError(
+            f"-o {output} holds a temperature model ({dropped}) that the new calibration would "
+            "not carry (calibrate writes the static part; tempcal adds the model): write it "
+            f"elsewhere, or add --force and then run `imucal tempcal WARM-UP.mcap --calibration "
+            f"{output} -o {output}` again (nothing was written)")
     settings = CalibrationSettings(
         method=method.value, model=model.value, use=use.value, start=start.value,
         gravity_mps2=gravity,
@@ -189,6 +196,10 @@ def calibrate_cmd(
     if output is not None:
         with atomic_output(output) as tmp:
             write_calibration(tmp, obj)
+    if dropped is not None:  # --force: said, with the way back
+        warn(f"{output} held a temperature model ({dropped}): replaced by the static "
+             f"calibration alone; `imucal tempcal WARM-UP.mcap --calibration {output} -o "
+             f"{output}` fits it again")
     for w in result.warnings:
         warn(w)
     if json_out:
@@ -197,6 +208,27 @@ def calibrate_cmd(
     _print_table(result, obj)
     if output is not None:
         console.print(f"[green]wrote[/] {escape(str(output))}")
+
+
+def _temperature_model_at(output: Path | None) -> str | None:
+    """What temperature model the calibration file at ``output`` holds ("valid 12–48 °C"),
+    or None (no file, not a calibration, or none in it)."""
+    if output is None or not output.is_file():
+        return None
+    from imucal.io.calibration_file import read_calibration_json
+
+    try:
+        model = read_calibration_json(output).get("temperature_model")
+    except (ImucalError, OSError, ValueError, AttributeError):
+        return None
+    if not isinstance(model, dict):
+        return None
+    valid = model.get("valid_range_c")
+    try:
+        lo, hi = (float(v) for v in valid)  # type: ignore[union-attr]
+        return f"tempcal's, valid {lo:g}–{hi:g} °C"
+    except (TypeError, ValueError):
+        return "tempcal's"
 
 
 def _pm(v: float, s: float | None, fmt: str) -> str:
