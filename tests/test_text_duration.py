@@ -137,3 +137,38 @@ def test_a_sketch_printing_decimals_is_refused_and_leaves_no_file(tmp_path):
         os.close(slave)
     assert_one_line_error(proc, "hold no sample", "decimal numbers", "--accel-unit g")
     assert not out.exists()
+
+
+def test_a_timed_capture_of_a_numbered_sketch_ends_contiguous(tmp_path):
+    """The T8-6 addendum: a sketch numbering its lines (k ax ay az gx gy gz, the form whose
+    losses are counted exactly) lost its line at the end too (503 samples, 1 dropped)."""
+    import threading
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    stop = threading.Event()
+
+    def sketch() -> None:
+        k, t0 = 0, time.monotonic()
+        while not stop.is_set() and k < 1000:
+            try:
+                os.write(master, b"%d 0 0 16384 %d 0 0\r\n" % (k, k - 10000))
+            except OSError:
+                return
+            k += 1
+            time.sleep(max(0.0, t0 + k / 100.0 - time.monotonic()))
+
+    src = SerialTextSource(os.ttyname(slave), 115200, 2, 250, 100.0)
+    t = threading.Thread(target=sketch, daemon=True)
+    t.start()
+    try:
+        stats = cap.record(src, tmp_path / "seq.mcap", duration=2.0)
+    finally:
+        stop.set()
+        t.join(2)
+        os.close(master)
+        os.close(slave)
+    s = read_session(tmp_path / "seq.mcap")
+    assert stats.ended_by == "duration" and stats.dropped == 0 and s.dropped == 0, stats
+    assert np.all(np.diff(s.counter.astype(np.int64)) == 1)
+    assert int(s.device_time_us[-1]) - int(s.device_time_us[0]) < 2_000_000
