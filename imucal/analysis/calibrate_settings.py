@@ -4,7 +4,7 @@ choices; kept free of the numerical imports so that the command line lists the c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import Enum
 
 from imucal.algo.clipped_stats import DEFAULT_CLIP, ClipSettings
@@ -159,9 +159,30 @@ class CalibrationSettings:
             raise ImucalError(f"--model {self.model} is for --method multi: the six-position "
                               "closed form has its own model (give --method multi, or drop "
                               "--model)")
+        if self.method == "six":  # the closed form's: refused, not ignored (finding T8-3)
+            default = {f.name: f.default for f in fields(self)}
+            multi = [flag for name, flag in (("use", "--use"), ("start", "--start"),
+                                             ("min_poses", "--min-poses"))
+                     if getattr(self, name) != default[name]]
+            if multi:
+                raise ImucalError(f"{', '.join(multi)} {'is' if len(multi) == 1 else 'are'} for "
+                                  "--method multi: the six-position closed form has no start "
+                                  "values, pose weighting or model choice (give --method "
+                                  "multi, or drop " + ("it)" if len(multi) == 1 else "them)"))
         if self.heading_deg is not None and not math.isfinite(self.heading_deg):
             raise ImucalError(f"--heading {self.heading_deg:g}: give the x axis' heading in "
                               "degrees clockwise from north (a finite number)")
+        if self.height_m != 0.0 and (self.latitude_deg is None or self.gravity_mps2 is not None):
+            # the height goes into the normal-gravity formula only (finding T8-2)
+            why = ("--gravity gives g itself, which the height would not change" if
+                   self.gravity_mps2 is not None else "it goes into the normal-gravity formula "
+                   "with the latitude")
+            raise ImucalError(f"--height {self.height_m:g} m needs --latitude and no --gravity: "
+                              f"{why}; give --latitude (or drop --height)")
+        if self.heading_deg is not None and self.latitude_deg is None:
+            raise ImucalError(f"--heading {self.heading_deg:g} needs --latitude: the Earth rate "
+                              "it takes off the gyro bias is Ω·cos(latitude) along north; give "
+                              "--latitude (or drop --heading)")
         for name, flag in (("window_s", "--window"), ("init_s", "--init"),
                            ("min_still_s", "--min-still")):
             value = getattr(self, name)

@@ -136,6 +136,26 @@ def calibrate_cmd(
         if model is not AccelModel.AUTO:
             raise ImucalError(f"--model {model.value} is for --method multi: preflight "
                               "calibrates the gyro bias only (drop --model)")
+        # every other option of the pose methods is refused too, not ignored (finding T8-3)
+        d = DEFAULT_CALIBRATION
+        given = [flag for flag, value, default in (
+            ("--gravity", gravity, None), ("--height", height, 0.0), ("--heading", heading, None),
+            ("--use", use, PoseFit(d.use)), ("--start", start, StartValues(d.start)),
+            ("--window", window, d.window_s), ("--init", init, d.init_s),
+            ("--threshold", threshold, None), ("--min-still", min_still, d.min_still_s),
+            ("--min-poses", min_poses, d.min_poses),
+            ("--selection", selection, MultiplierSelection(d.selection)),
+            ("--samples-per-pose", samples_per_pose, None),
+            ("--turn-closure", turn_closure, d.turn_closure_deg),
+            ("--no-annotations", no_annotations, False),
+            ("--export", export, None)) if value != default]
+        if given:
+            one = len(given) == 1
+            raise ImucalError(
+                f"{', '.join(given)} {'is' if one else 'are'} for the pose methods (auto, six, "
+                "multi): --method preflight estimates the gyro bias alone, from a session "
+                f"standing still (its options: --latitude, --calibration, -o, --json); drop "
+                f"{'it' if one else 'them'}")
 
         preflight_cmd(session, output, calibration, latitude, json_out, accel_unit, gyro_unit,
                       accel_range, gyro_range, imu, topic)
@@ -143,6 +163,13 @@ def calibrate_cmd(
     if calibration is not None:
         raise ImucalError("--calibration is for --method preflight (the calibration whose gyro "
                           "bias it replaces)")
+    dropped = _temperature_model_at(output)
+    if dropped is not None and not force:  # a warm-up's fit, lost without a word (T8-18)
+        raise ImucalError(
+            f"-o {output} holds a temperature model ({dropped}) that the new calibration would "
+            "not carry (calibrate writes the static part; tempcal adds the model): write it "
+            f"elsewhere, or add --force and then run `imucal tempcal WARM-UP.mcap --calibration "
+            f"{output} -o {output}` again (nothing was written)")
     settings = CalibrationSettings(
         method=method.value, model=model.value, use=use.value, start=start.value,
         gravity_mps2=gravity,
@@ -169,6 +196,10 @@ def calibrate_cmd(
     if output is not None:
         with atomic_output(output) as tmp:
             write_calibration(tmp, obj)
+    if dropped is not None:  # --force: said, with the way back
+        warn(f"{output} held a temperature model ({dropped}): replaced by the static "
+             f"calibration alone; `imucal tempcal WARM-UP.mcap --calibration {output} -o "
+             f"{output}` fits it again")
     for w in result.warnings:
         warn(w)
     if json_out:
@@ -177,6 +208,27 @@ def calibrate_cmd(
     _print_table(result, obj)
     if output is not None:
         console.print(f"[green]wrote[/] {escape(str(output))}")
+
+
+def _temperature_model_at(output: Path | None) -> str | None:
+    """What temperature model the calibration file at ``output`` holds ("valid 12–48 °C"),
+    or None (no file, not a calibration, or none in it)."""
+    if output is None or not output.is_file():
+        return None
+    from imucal.io.calibration_file import read_calibration_json
+
+    try:
+        model = read_calibration_json(output).get("temperature_model")
+    except (ImucalError, OSError, ValueError, AttributeError):
+        return None
+    if not isinstance(model, dict):
+        return None
+    valid = model.get("valid_range_c")
+    try:
+        lo, hi = (float(v) for v in valid)  # type: ignore[union-attr]
+        return f"tempcal's, valid {lo:g}–{hi:g} °C"
+    except (TypeError, ValueError):
+        return "tempcal's"
 
 
 def _pm(v: float, s: float | None, fmt: str) -> str:
@@ -232,6 +284,14 @@ def _print_table(r, obj: dict) -> None:
                       "the reading at zero g, 1σ from what G·a leaves): largest "
                       + ", ".join(f"{ax} {v:.3f}" for ax, v in zip("xyz", per_g, strict=True))
                       + " deg/s per g (gyro.g_sensitivity; not applied by the file's model)")
+    clock = obj["gyro"].get("device_clock")
+    if clock is not None:
+        effect = ("" if clock["scale_error_ppm"] is None else
+                  f": the gyro scale, fitted on that clock, is {clock['scale_error_ppm']:+.0f} "
+                  "ppm off true seconds (right for recordings on this board's clock)")
+        console.print(f"  device clock {clock['rate_error_ppm']:+.1f} ± "
+                      f"{clock['rate_error_sigma_ppm']:.1f} ppm against the host's over "
+                      f"{clock['baseline_s']:.0f} s{effect} (gyro.device_clock)")
     for turn in obj["gyro"].get("closed_turns") or []:
         console.print(f"  full turn at samples {turn['start']}–{turn['end']}: "
                       f"{turn['angle_deg']:+.2f}° ({turn['closure_deg']:+.2f}° from "

@@ -422,6 +422,7 @@ def _sample_instants(t: np.ndarray, path: Path, df: pd.DataFrame
     d = np.diff(t)
     if not d.size or (d > 0).all():
         return t, None
+    _stopped_clock(t, d, path)
     from imucal.algo.timebase import COARSER, FEW, GAP, quantised_timebase
 
     qt = quantised_timebase(t)
@@ -482,6 +483,30 @@ def _stray_cause(periods: tuple[float, float] | None) -> str:
     return (f"the clock's rate changes, {_duration(a)} per row over the first third of the "
             f"rows and {_duration(b)} over the last ({(b / a - 1) * 100:+.2g} %), and no two "
             "straight lines hold it")
+
+
+STOPPED_ROWS = 10
+"""Rows in a row sharing one t at the end of a file: a clock that stopped (a saturated stamp),
+not a coarse one — such a clock at the sample period repeats a stamp once now and then."""
+
+
+def _stopped_clock(t: np.ndarray, d: np.ndarray, path: Path) -> None:
+    """Refuse a t that never advances (every row the same: a stuck or saturated logger clock),
+    or stops advancing for its last :data:`STOPPED_ROWS` rows or more, in one line naming
+    that (finding T8-20: the first was an internal error, the second read as a coarse clock)."""
+    if not (d == 0).all():
+        moving = np.flatnonzero(d != 0)
+        last = int(moving[-1]) + 1 if moving.size else 0  # the first row of the final run
+        if len(t) - last < STOPPED_ROWS or (d[moving] < 0).any():
+            return
+        raise ImucalError(
+            f"{path}: t stops advancing at line {last + 2}: it is {t[last]:.6g} on the last "
+            f"{len(t) - last:,} rows (the clock stopped, or its stamp saturated); t must "
+            "increase from row to row — cut the file there, or log micros() or the sample "
+            "number")
+    raise ImucalError(
+        f"{path}: t is {t[0]:.6g} on every row (the clock did not advance, or its stamp "
+        "saturated): t must increase from row to row — log micros() or the sample number")
 
 
 def _coarse_stamps(t: np.ndarray, path: Path) -> None:
@@ -578,7 +603,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
                    frame_note=_frd_frame_note() if frd else None,
                    t0_s=float(t[0]) if len(t) else 0.0, load_warnings=warned,
                    gyro_read_range_dps=units.gyro_range if units.gyro_unit == "counts"
-                   else None)
+                   else None, gyro_read_unit=units.gyro_unit)
 
 
 SPARSE_TEMP_SPREAD = 2.0
@@ -802,10 +827,22 @@ def check_rate_changes(t: np.ndarray, path: Path) -> None:
         "at the wrong period — split the file at those times, or resample it to one rate")
 
 
+MAX_CSV_RATE_HZ = 8000.0
+"""The fastest an MPU-6050 samples (its gyro output rate with DLPF_CFG 0): a CSV's rows closer
+than this in t are not its samples in seconds (finding T8-21)."""
+
+
 def check_rate(rate_hz: float, path: Path) -> None:
     """Refuse a sample rate below what an MPU-6050 can run at (:data:`mpu6050.MIN_RATE_HZ`):
     a t column in milliseconds (or microseconds) reads as 1000× (10⁶×) too slow, and every
-    figure after it (noise densities, filter gains, drift per hour) would be wrong."""
+    figure after it (noise densities, filter gains, drift per hour) would be wrong — or above
+    it (:data:`MAX_CSV_RATE_HZ`): t divided by 1000 once too often reads 1000× too fast."""
+    if math.isfinite(rate_hz) and rate_hz > MAX_CSV_RATE_HZ:
+        raise ImucalError(
+            f"{path}: the rows are {_duration(1.0 / rate_hz)} apart in t, a rate of "
+            f"{rate_hz:.4g} Hz, above the MPU-6050's fastest ({MAX_CSV_RATE_HZ:g} Hz, its "
+            "gyro with DLPF_CFG 0): t must be in seconds — if it was divided by 1000 once too "
+            "often (milliseconds taken for microseconds), multiply it by 1000")
     if math.isfinite(rate_hz) and rate_hz < mpu6050.MIN_RATE_HZ:
         period = 1.0 / rate_hz
         raise ImucalError(

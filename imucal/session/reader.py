@@ -58,6 +58,19 @@ _ROS_IMU_FIELDS: FieldSpec = {"log_time": ("<u8", ())}
 """/imu/data duplicates /imu/raw in SI: only counted, never decoded (the raw counts are the data)."""
 _TRUTH_FIELDS: FieldSpec = {"q": ("<f8", (4,)), "omega": ("<f8", (3,)), "counter": ("<u4", ()),
                  "log_time": ("<u8", ())}
+_TRUTH_COUNTED: FieldSpec = {k: _TRUTH_FIELDS[k] for k in ("counter", "log_time")}
+"""The ground truth's fields read when its values are not (``read_session(truth=False)``):
+what puts its rows in order and counts its losses, 12 of its 68 B per sample."""
+
+
+def _discard(n: int) -> dict[str, np.ndarray]:
+    """Writable ``q`` (n×4) and ``omega`` (n×3) float64 arrays whose rows all share one row of
+    memory: where the block-chunk workers write the ground truth's values when they are not
+    kept (``read_session(truth=False)``), without memory for them."""
+    return {name: np.lib.stride_tricks.as_strided(np.empty(k), (n, k), (0, 8))
+            for name, k in (("q", 4), ("omega", 3))}
+
+
 _HEAD = mr.RECORD_HEADER_SIZE
 """Opcode and length before every record's body."""
 _MSG_HEAD = mr.MESSAGE_BODY_HEADER_SIZE
@@ -243,10 +256,11 @@ class _BlockChannel:
         stop = start + len(columns["counter"])
         dest["counter"][start:stop] = columns["counter"]
         if self.truth:
-            for j, name in enumerate(("qw", "qx", "qy", "qz")):
-                dest["q"][start:stop, j] = columns[name]
-            for j, name in enumerate(("wx", "wy", "wz")):
-                dest["omega"][start:stop, j] = columns[name]
+            if "q" in dest:
+                for j, name in enumerate(("qw", "qx", "qy", "qz")):
+                    dest["q"][start:stop, j] = columns[name]
+                for j, name in enumerate(("wx", "wy", "wz")):
+                    dest["omega"][start:stop, j] = columns[name]
             dest["log_time"][start:stop] = log_time
             return
         if self.offsets:  # revision 2: a base plus each sample's offset from it
@@ -333,9 +347,12 @@ class _Reader:
     order, into the output. A damaged chunk is skipped and named; never read as data."""
 
     def __init__(self, buf: mr.PreadFile, path: Path, check_blocks: bool = False,
-                 restore_metadata: bool = False):
+                 restore_metadata: bool = False, truth: bool = True):
         self.buf = buf
         self.path = path
+        self.truth = truth
+        """Read the ground truth's values (False: only its counter and log times,
+        :data:`_TRUTH_COUNTED`)."""
         self.check_blocks = check_blocks
         """Also check every LZ4 block's own checksum (the fast path decodes the blocks without
         it, the chunk's CRC being the check; other LZ4 readers refuse a chunk whose block
@@ -738,13 +755,15 @@ class _Reader:
                 return
             self.check_cdr(c, schema)
             block = _BlockChannel(schema.name)
+            if block.truth and not self.truth:  # its values not kept: only counted
+                block.spec = _TRUTH_COUNTED
             block.sink = _Sink(block.spec, sum(self.chunk_sizes) // block.sample_bytes)
             self.blocks[c.id] = block
             return
         if schema.name == ss.SAMPLE_SCHEMA and c.topic == ss.SAMPLE_TOPIC:
             spec, dtype = _SAMPLE_FIELDS, ss.SAMPLE_RECORD
         elif schema.name == ss.TRUTH_SCHEMA and c.topic == ss.TRUTH_TOPIC:
-            spec, dtype = _TRUTH_FIELDS, ss.TRUTH_RECORD
+            spec, dtype = _TRUTH_FIELDS if self.truth else _TRUTH_COUNTED, ss.TRUTH_RECORD
         elif schema.name == ss.ROS_IMU_SCHEMA and c.topic == ss.ROS_IMU_TOPIC:
             spec, dtype = _ROS_IMU_FIELDS, ss.ROS_IMU_RECORD
         else:
@@ -1167,6 +1186,9 @@ class _Reader:
         total_bytes = int(size[block].sum())
         work = bc.groups(table, block, n, start,
                          max(_FAST_GROUP_MIN, min(_FAST_GROUP_BYTES, total_bytes // 12)))
+        for c in counts:  # the truth's values not kept: block_chunks writes them into one row
+            if self.blocks[c].truth and "q" not in out[c]:
+                out[c].update(_discard(total[c]))
         seqs = np.zeros(len(table), np.int64)
         taken = itertools.count()
         stop = threading.Event()
@@ -1210,7 +1232,7 @@ class _Reader:
         for c, rows in counts.items():
             sink = self.blocks[c].sink
             sink.forward = _spans_forward(out[c]["counter"], [sp for sp in spans if sp[0] == c])
-            sink.arrays, sink.parts, sink.n = out[c], [], total[c]
+            sink.arrays, sink.parts, sink.n = {f: out[c][f] for f in sink.spec}, [], total[c]
             sink.messages += len(rows)
             sink.first_seq = int(seqs[rows[0]])
             sink.last_seq = int(seqs[rows[-1]]) + int(n[rows[-1]]) - 1
@@ -1829,7 +1851,8 @@ def _blocks_check_out(frame) -> str:
 
 
 def read_session(path: str | Path, *, warn: bool = True, verify: bool = True,
-                 check_blocks: bool = False, restore_metadata: bool = False) -> Session:
+                 check_blocks: bool = False, restore_metadata: bool = False,
+                 truth: bool = True) -> Session:
     """Load a session file. Raises ImucalError for files that are not imucal sessions.
 
     Every chunk's CRC is checked; a damaged chunk (or record) is skipped, never returned as
@@ -1842,12 +1865,17 @@ def read_session(path: str | Path, *, warn: bool = True, verify: bool = True,
     time more). Every metadata record's own checksum is checked on every read: a damaged
     configuration is refused (:func:`_config`), another damaged record left out with a warning;
     ``restore_metadata`` (``repair``) restores one whose checksum says what it was
-    (:func:`integrity.restore`)."""
+    (:func:`integrity.restore`). ``truth=False``: a simulated session's ground truth is only
+    counted, its values never decoded (``Session.truth`` None, ``truth_left_out`` True; 56 of
+    its 68 B per sample off the read): what the truth tells of the file (its losses, its rows
+    out of order) is found from its counter and log times as when it is read whole — but for
+    rows repeated with the same counter and log time and other values, dropped as exact
+    repeats rather than as a clash (damage no writer or copy tool makes)."""
     del verify
     path = Path(path)
     src, bad_magic = _open_file(path)
     try:
-        reader = _Reader(src, path, check_blocks, restore_metadata)
+        reader = _Reader(src, path, check_blocks, restore_metadata, truth)
         if bad_magic:  # damage at the very start; the file ends as an MCAP file does
             reader.damaged.append((0, len(mr.MAGIC), "damaged magic bytes (the file's "
                                    "first 8 bytes are not MCAP's)"))
@@ -2008,6 +2036,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     s, restarts, order_note = _channel_rows(r, sample_ids, "samples", "device_time_us",
                                             host_clock=host)
     truth = None
+    truth_counter: np.ndarray | None = None
     truth_ids = [cid for cid, (dt, _) in r.fixed.items() if dt == ss.TRUTH_RECORD]
     truth_ids += [cid for cid, b in r.blocks.items() if b.truth]
     if len(truth_ids) > 1:
@@ -2017,7 +2046,8 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         pairs = {(int(sc[i - 1]), int(sc[i])) for i in restarts}
         t, truth_restarts, truth_note = _channel_rows(r, truth_ids, "ground-truth rows", None,
                                                       pairs)
-        if len(t["counter"]):
+        truth_counter = t["counter"]
+        if len(t["counter"]) and r.truth:
             truth = Truth(counter=t["counter"], q=t["q"], omega=t["omega"],
                           restarts=truth_restarts)
         order_note = "; ".join(n for n in (order_note, truth_note) if n)
@@ -2027,9 +2057,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
     config = _config(r, path)
     metadata = dict(r.metadata)
     lost_before, lost_after = _lost_at_edges(r, sample_ids[0], metadata, s["counter"])
-    lost_messages = _lost_messages(r, metadata, s["counter"],
-                                   truth.counter if truth is not None else
-                                   np.empty(0, np.uint32) if truth_ids else None)
+    lost_messages = _lost_messages(r, metadata, s["counter"], truth_counter)
     channels = []
     for c in sorted(r.channels.values(), key=lambda c: c.id):
         schema = r.schemas.get(c.schema_id)
@@ -2051,6 +2079,7 @@ def _assemble(r: _Reader, path: Path, size: int) -> Session:
         device_time_us=s["device_time_us"],
         log_time_ns=s["log_time"],
         truth=truth,
+        truth_left_out=not r.truth and truth_counter is not None and len(truth_counter) > 0,
         truth_params=truth_params,
         poses=sorted(r.poses, key=lambda p: p.pose),
         metadata=metadata,
