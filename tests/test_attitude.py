@@ -348,6 +348,81 @@ def test_quaternion_filter_kernel_equals_reference():
             assert back and not np.array_equal(const.bias[1490], const.bias[k0 - 1])
 
 
+def _anchored_motion(seed: int = 3):
+    """Still 3 s, then three tilting manoeuvres (up to 35° of roll, 25° of pitch) with level
+    pauses of 3 s between them, yawing throughout; in the last pause a climb's vertical
+    acceleration (0.4 m/s²) while yawing — no turn. The gyro's bias drifts with the warming
+    sensor by (2, −2, 1) mrad/s over the 30 s after the start. 100 Hz. Times, gyro, accel,
+    temperature, true attitude and true bias."""
+    rng = np.random.default_rng(seed)
+    fs = 100.0
+    t = np.arange(int(33 * fs)) / fs
+    roll = np.zeros_like(t)
+    pitch = np.zeros_like(t)
+    for k, (a, b) in enumerate([(3.0, 9.0), (12.0, 18.0), (21.0, 27.0)]):
+        m = (t >= a) & (t < b)
+        ph = (t[m] - a) / (b - a)
+        env = np.sin(np.pi * ph) ** 2
+        roll[m] = np.radians(35.0) * env * np.sin(2 * np.pi * (1 + k) * ph)
+        pitch[m] = np.radians(25.0) * env * np.sin(2 * np.pi * (2 - 0.5 * k) * ph + 0.3)
+    yaw = np.where(t > 3.0, 0.08 * (t - 3.0) - 0.6 * np.sin(0.4 * np.clip(t - 3.0, 0, None)),
+                   0.0)
+    q_true = quat.from_euler(roll, pitch, yaw)
+    w = np.zeros((len(t), 3))
+    w[1:] = quat.to_rotvec(quat.multiply(quat.conjugate(q_true[:-1]), q_true[1:])) * fs
+    warm = np.clip(t - 3.0, 0, None) / 30.0
+    bias = np.array([0.004, -0.006, 0.003]) + np.array([2e-3, -2e-3, 1e-3]) * warm[:, None]
+    g = w + bias + rng.normal(0, 0.002, w.shape)
+    f = np.zeros((len(t), 3))
+    f[:, 2] = 9.81
+    climb = (t >= 27.5) & (t < 32.5)
+    f[climb, 2] += 0.4 * np.sin(np.pi * (t[climb] - 27.5) / 5.0)
+    a = quat.rotate_inverse(q_true, f) + rng.normal(0, 0.02, f.shape)
+    return t, g, a, 25.0 + 0.5 * warm, q_true, bias
+
+
+def test_tilt_anchors_and_horizontal_turns_kernel_equals_reference():
+    """The quaternion method's tilt anchors (level_acc_mps2) and the turn's horizontal test
+    (turn_horizontal): the compiled loop equals its plain twin, and against the truth — the
+    level pauses between the manoeuvres anchor the tilt, so the bias's horizontal drift with
+    the warming is learnt (the final error less than half the one without anchors, within
+    2σ, the σ smaller); the body's vertical axis, tilted little, stays as unknown as it was
+    (its σ as without); and the climb while yawing is not taken for a coordinated turn
+    (without the horizontal test it is, for 2.8 s)."""
+    from imucal.algo.attitude.quaternion_filter import (
+        DEFAULT_QUATERNION,
+        METHOD_QUATERNION,
+        QuaternionCoefficients,
+        filter_reference,
+        initial_variance,
+        run_quaternion_filter,
+        temperature_offset,
+        uses_temperature,
+    )
+
+    t, g, a, temp, q_true, bias = _anchored_motion()
+    b0, s0 = g[:200].mean(axis=0), np.full(3, 2e-4)
+    runs = {}
+    for name, s in (("off", DEFAULT_QUATERNION), ("on", METHOD_QUATERNION)):
+        fast = run_quaternion_filter(g, a, t, q_true[0], s, b0, s0, None, temp=temp)
+        c = QuaternionCoefficients.from_settings(s, t, uses_temperature(temp, s))
+        ref = filter_reference(g, a, t, c, q_true[0], b0, initial_variance(s, s0), None,
+                               temperature_offset(temp, t, s), aligned=True)
+        assert np.allclose(fast.q, ref.q, atol=1e-10)
+        assert np.allclose(fast.bias, ref.bias, atol=1e-12)
+        assert np.allclose(fast.bias_sigma, ref.bias_sigma, atol=1e-12)
+        assert np.array_equal(fast.rest, ref.rest)
+        assert np.array_equal(fast.turning, ref.turning)
+        runs[name] = fast
+    off, on = runs["off"], runs["on"]
+    e_off, e_on = np.abs(off.bias[-1] - bias[-1]), np.abs(on.bias[-1] - bias[-1])
+    assert np.all(e_on[:2] < 0.5 * e_off[:2]), (e_on, e_off)
+    assert np.all(e_on < 2.0 * on.bias_sigma[-1]), (e_on, on.bias_sigma[-1])
+    assert np.all(on.bias_sigma[-1, :2] < 0.7 * off.bias_sigma[-1, :2])
+    assert on.bias_sigma[-1, 2] == pytest.approx(off.bias_sigma[-1, 2], rel=0.02)
+    assert off.turning[t > 27.5].sum() > 250 and not on.turning.any()
+
+
 def test_quaternion_filter_correction_leaves_heading():
     """The accelerometer has no heading: with an exact gyro, from a level start, the filter's
     heading error (the twist about the vertical of q ⊗ q_true*, whose tilt part is then a

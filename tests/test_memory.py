@@ -3,6 +3,7 @@ whole-array version: the attitude CSV against its plain writer, the in-flight dr
 formula on whole arrays."""
 
 import filecmp
+import itertools
 import math
 
 import numpy as np
@@ -387,6 +388,7 @@ def test_quaternion_filter_in_blocks_equals_one_run(sim_dir, scenario, block):
     from conftest import make_session
 
     from imucal.algo.attitude.quaternion_filter import (
+        METHOD_QUATERNION,
         QuaternionFilterSettings,
         filter_blocks,
         run_quaternion_filter,
@@ -400,10 +402,11 @@ def test_quaternion_filter_in_blocks_equals_one_run(sim_dir, scenario, block):
                               duration_s=40.0, rate_hz=1000.0))
     g, a, t = d.gyro, d.accel, d.t
     q0 = initial_attitude(a, d.rate_hz)
-    qs = QuaternionFilterSettings()
     fixed = np.full((d.n, 3), 0.002) + np.linspace(0, 0.001, d.n)[:, None]
-    for kw in ({"b0": g[:500].mean(axis=0), "b0_sigma": np.full(3, 1e-3), "temp": d.temp},
-               {"temp": d.temp}, {"bias": fixed}):
+    for qs, kw in itertools.product(  # the smoother's settings and the quaternion method's
+            (QuaternionFilterSettings(), METHOD_QUATERNION),
+            ({"b0": g[:500].mean(axis=0), "b0_sigma": np.full(3, 1e-3), "temp": d.temp},
+             {"temp": d.temp}, {"bias": fixed})):
         want = run_quaternion_filter(g, a, t, q0, qs, **kw)
         got = {f: np.empty_like(getattr(want, f)) for f in
                ("q", "bias", "bias_sigma", "rest", "turning")}

@@ -44,6 +44,7 @@ from imucal.algo.attitude.offline_bias import (
     still_start,
 )
 from imucal.algo.attitude.quaternion_filter import (
+    METHOD_QUATERNION,
     QuaternionFilterResult,
     QuaternionFilterSettings,
     filter_blocks,
@@ -420,8 +421,9 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             span = "1 s" if rows == start.window_rows else f"{t[rows - 1] - t[0]:.1f} s"
             notes.append(f"initial alignment over the first {span} (still)")
         # started still, it learns the gravity there itself
-        qs = _after_tempcal(data, QuaternionFilterSettings(
-            tau_s=s.tau_s, gravity_mps2=mpu6050.G0 if b_rest is None else g_rest), notes)
+        qs = _after_tempcal(data, replace(
+            METHOD_QUATERNION, tau_s=s.tau_s,
+            gravity_mps2=mpu6050.G0 if b_rest is None else g_rest), notes)
         acc0 = None
         if b_rest is not None:  # started in motion: its low-pass starts where it settles
             acc0 = start_in_motion(g_in, a, t, s.tau_s)

@@ -20,7 +20,7 @@ import numpy as np
 
 from imucal.algo.attitude.offline_bias import still_start
 from imucal.algo.attitude.quaternion_filter import (
-    DEFAULT_QUATERNION,
+    METHOD_QUATERNION,
     STATE_SIZE,
     QuaternionCoefficients,
     QuaternionFilterSettings,
@@ -44,7 +44,7 @@ class LiveAttitude:
     sets the coefficients (the offline filter takes them from the median interval) and the
     length of the alignment."""
 
-    def __init__(self, rate_hz: float, settings: QuaternionFilterSettings = DEFAULT_QUATERNION,
+    def __init__(self, rate_hz: float, settings: QuaternionFilterSettings = METHOD_QUATERNION,
                  align_s: float = 1.0) -> None:
         if not rate_hz > 0:
             raise ValueError("the live attitude needs a positive nominal rate")

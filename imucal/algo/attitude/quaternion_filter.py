@@ -49,6 +49,18 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          the innovation with the bias's covariance). A slow turn or a hover that is still
          turning is steady, but its rate is far from the bias and fails the gate: the filter
          abstains instead of learning the turn rate as bias.
+       * tilt anchors (the `quaternion` method's, :data:`METHOD_QUATERNION`;
+         ``level_acc_mps2``): where the accelerometer has been steady for ``level_s`` with
+         its norm at gravity (a hover, a pause: turning about the vertical at most), its
+         long average in frame I is the vertical without the low-pass's wander. From one
+         anchor to the next, frame I turns gravity's direction by ∫R·(b − b̂) dt: an update
+         of the bias along the axes the tilts in between made horizontal (the body's z too
+         when it tilted), worth what two directions to 1.5 mrad allow, gated by χ². The
+         correction's rate above is a sample's worth of the same thing buried in the
+         wander (on a simulated flight a 10 s window's mean misses by 1–3 mrad/s, where two
+         hovers 12 s apart measure the drift to ≈ 0.1 mrad/s). Anchors are compared only in
+         the same pose and at the same vibration (an accelerometer's errors tilt its
+         direction by where gravity falls and by rectified vibration).
      The bias σ over time is √diag of the bias's covariance, [I, θI]·P·[I, θI]ᵀ.
   5. coordinated turns are left out: a turn banked φ reads g/cos φ along the body z axis, so the
      accelerometer alone would call it level. While the accelerometer's norm averaged over
@@ -58,7 +70,9 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
      low-pass is set back to its state when the norm left g, and it, the correction and the
      motion bias updates pause while the gyro carries the attitude — for at most
      ``disturbance_max_s``, after which the accelerometer is trusted again. Back-and-forth
-     motion does not trigger it (its norm keeps coming back to g; it averages out in frame I).
+     motion does not trigger it (its norm keeps coming back to g; it averages out in frame I),
+     nor, with ``turn_horizontal`` (the `quaternion` method's), an excess that is vertical
+     (a climb while yawing): until confirmed, the norm's excess must be horizontal.
      What the bias learnt since the norm left g is taken back with the low-pass (it came from
      the turn's accelerometer), and so is what it learnt one to two lookbacks
      (2·``disturbance_tau_s``) before, as the norm's average lags the roll-in; a condition back
@@ -154,6 +168,42 @@ class QuaternionFilterSettings:
     second of lag; 10 s, as before, left drone seeds 1 and 4 0.35–0.5 mrad/s further off)."""
     bias_clip_dps: float = 2.0
     """Largest bias innovation one motion update may use, deg/s."""
+    level_acc_mps2: float = 0.0
+    """Quasi-static tilt anchors (0: none): where the accelerometer has been steady (its short
+    average within this of its long average, m/s², and the long average's norm within
+    level_norm_mps2 of the gravity seen when still) for level_s — a hover, a pause, whatever
+    turns only about the vertical — its long average is the vertical, free of the low-pass's
+    wander (simulated flights' hovers: within 0.07° of the truth). Between two such anchors
+    the gyro's frame I turned gravity's direction by ∫R·(b − b̂) dt, R the strapdown's
+    rotation: the tilts in between (up to 60° in a flight) make the bias's components along
+    the tilted axes, the body's vertical too, observable from the two anchors' directions,
+    one Kalman update per anchor (its variance 2·level_tilt_sigma_rad² plus the gyro's angle
+    random walk over the interval, measured at rest; a χ² gate, level_gate σ, abstains)."""
+    level_norm_mps2: float = 0.1
+    """See level_acc_mps2."""
+    level_s: float = 2.0
+    """See level_acc_mps2, s."""
+    level_tilt_sigma_rad: float = 0.0015
+    """1σ of an anchor's direction per horizontal axis, rad (the simulated flights' hovers:
+    median 0.6 mrad, largest 1.2 mrad off)."""
+    level_max_s: float = 60.0
+    """Longest interval between two anchors that is used, s."""
+    level_gyro_noise_dps_per_sqrt_hz: float = 0.005
+    """The gyro's rate noise density for the anchors' angle random walk, deg/s/√Hz (the
+    datasheet's; the rest detector's measure of it in flight holds the manoeuvres)."""
+    level_vibration_ratio: float = 1.5
+    """Two anchors are compared only when their vibration (the accelerometer's rms about its
+    short average) is within this ratio: the accelerometer's mean direction moves by up to
+    1.5 mrad when the motors start (a simulated flight's still start against its hovers),
+    a tilt that is not the gyro's drift."""
+    level_pose_deg: float = 10.0
+    """Two anchors are compared only when the accelerometer points within this angle in the
+    sensor frame at both, deg: its calibration's errors (offsets, scale, misalignment) tilt
+    its direction by an amount that depends on where gravity falls in the sensor, and cancel
+    only between anchors in the same pose (a multirotor's hovers, level each time)."""
+    level_gate: float = 4.0
+    """An anchor's update is used only when its innovation is within this many σ
+    (Mahalanobis, 2 degrees of freedom, with the bias's covariance)."""
     bias_estimation: bool = True
     """False: the bias stays at its initial value."""
     butterworth: bool = True
@@ -166,6 +216,16 @@ class QuaternionFilterSettings:
     """Rate about the vertical (averaged like the norm) that makes it a turn, deg/s."""
     disturbance_tau_s: float = 0.5
     """Time constant of the accelerometer average whose norm is checked, s."""
+    turn_horizontal: bool = False
+    """Until a turn is confirmed, it also needs the averaged accelerometer's horizontal part
+    (in the world frame) to make the norm's excess: √(g_still² + |a_h|²) − g_still above the
+    same threshold. A coordinated turn's excess is centripetal, horizontal; a climb's or a
+    braked descent's is vertical (the simulated flight's vertical accelerations, above g for
+    seconds at 0.1 Hz while yawing, were taken for a 4.1 s turn: flight seed 27, inclination
+    1.07× VQF's, 1.00× with this). The world frame is the attitude the gyro carried from where
+    the condition began: by the filter's own, which the low-pass leans into the turn
+    meanwhile, the horizontal part shrank and a drone's 14 s turn fell apart into pieces too
+    short to confirm."""
     disturbance_min_s: float = 3.0
     """The norm must stay off for this long before the accelerometer is left out (and what
     the low-pass took in since it left is taken back), s."""
@@ -191,6 +251,13 @@ class QuaternionFilterSettings:
 
 
 DEFAULT_QUATERNION = QuaternionFilterSettings()
+METHOD_QUATERNION = QuaternionFilterSettings(level_acc_mps2=0.1, turn_horizontal=True)
+"""The `quaternion` method's settings (imucal fuse, the live attitude): the defaults with the
+tilt anchors and the turn's horizontal test on (DEFAULT_QUATERNION, which the smoother's
+passes start from, has them off). On the simulated flights (seeds 0–5 and 12–51, not the
+held-out 6–11): yaw ≤ VQF's on 37/46 against 32/46 without, the summed yaw 86.9° against
+98.7° (VQF 134.7°); the drones unchanged (their turning hovers are not steady enough to
+anchor)."""
 
 # indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
 _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
@@ -200,7 +267,10 @@ _GATE_VAR, _DIST_MAX, _DIST_TAU, _DIST_MIN, _TURN, _GRACE, _SETTLE = 21, 22, 23,
 _PC = 28
 _STEP_CAP = 29
 _REJOIN = 30
-_N_COEF = 31
+_TURN_H = 31
+_LV_ACC, _LV_NORM, _LV_MIN, _LV_SIG2, _LV_MAX, _LV_GATE2, _LV_ARW2, _LV_VIBR = range(32, 40)
+_LV_POSE = 40
+_N_COEF = 41
 
 
 @dataclass(frozen=True)
@@ -245,6 +315,17 @@ class QuaternionCoefficients:
     step_cap_s: float = math.inf
     """The longest interval a sample's rate is integrated over, s (timebase.step_cap: across
     a gap the rest of the interval is unmeasured rotation, not the sample's rate)."""
+    turn_horizontal: bool = False
+    level_acc_mps2: float = 0.0
+    level_norm_mps2: float = 0.1
+    level_s: float = 2.0
+    level_tilt_var_rad2: float = 0.0
+    level_max_s: float = 60.0
+    level_gate2: float = 16.0
+    level_arw2: float = 0.0
+    """The gyro's noise density squared, (rad/s)²/Hz."""
+    level_vibration_ratio: float = 1.5
+    level_pose_cos: float = 1.0
 
     @classmethod
     def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray,
@@ -275,7 +356,14 @@ class QuaternionCoefficients:
             gravity_mps2=s.gravity_mps2,
             estimate_bias=s.bias_estimation,
             tempco_p0=math.radians(max(s.bias_tempco_dps_per_c, 0.0)) ** 2 / 3.0,
-            step_cap_s=step_cap(1.0 / dt) if dt > 0 else math.inf)
+            step_cap_s=step_cap(1.0 / dt) if dt > 0 else math.inf,
+            turn_horizontal=s.turn_horizontal,
+            level_acc_mps2=max(s.level_acc_mps2, 0.0), level_norm_mps2=s.level_norm_mps2,
+            level_s=s.level_s, level_tilt_var_rad2=s.level_tilt_sigma_rad ** 2,
+            level_max_s=s.level_max_s, level_gate2=s.level_gate ** 2,
+            level_arw2=math.radians(s.level_gyro_noise_dps_per_sqrt_hz) ** 2,
+            level_vibration_ratio=s.level_vibration_ratio,
+            level_pose_cos=math.cos(math.radians(s.level_pose_deg)))
 
     def as_array(self) -> np.ndarray:
         a = np.zeros(_N_COEF)
@@ -295,6 +383,13 @@ class QuaternionCoefficients:
         a[_PC] = self.tempco_p0
         a[_STEP_CAP] = self.step_cap_s
         a[_REJOIN] = self.turn_rejoin_s
+        a[_TURN_H] = 1.0 if self.turn_horizontal else 0.0
+        a[_LV_ACC], a[_LV_NORM], a[_LV_MIN] = self.level_acc_mps2, self.level_norm_mps2, \
+            self.level_s
+        a[_LV_SIG2], a[_LV_MAX], a[_LV_GATE2] = self.level_tilt_var_rad2, self.level_max_s, \
+            self.level_gate2
+        a[_LV_ARW2], a[_LV_VIBR] = self.level_arw2, self.level_vibration_ratio
+        a[_LV_POSE] = self.level_pose_cos
         return a
 
 
@@ -406,6 +501,66 @@ def _bias_cov(P, th, Pb):
             Pb[i, j] = P[i, j] + th * (P[i, 3 + j] + P[3 + i, j]) + th * th * P[3 + i, 3 + j]
 
 
+@njit(cache=True, nogil=True)
+def _anchor_update(la, gx, gy, gz, coef, P, x, H, e, w, S, Si, PHt, K, ns):
+    """The tilt anchor's Kalman update, in place (x, P; ``la``: the anchor's state, _NLA values
+    from _LA_HAVE): the new anchor's gravity (gx, gy, gz; unit, frame I) against the last's,
+    g₁ × g₂ = the frame's turn ∫R·(b − b̂) dt perpendicular to gravity, its two components in
+    a basis u₁, u₂ ⊥ g₂ (H = uᵢᵀ·∫R dt / T, of the bias at the interval's mean θ; the
+    measurement per second, clipped to bias_clip), variance (2·σ_tilt² + S·T)/T² (S: the
+    gyro's noise density level_gyro_noise_dps_per_sqrt_hz², its angle random walk over T) —
+    used only within the χ² gate. Returns whether it was used."""
+    tt = la[17]
+    # u1 ⊥ g: from the axis least along g
+    ax, ay, az = (1.0, 0.0, 0.0) if abs(gx) < 0.6 else (0.0, 1.0, 0.0)
+    u1x, u1y, u1z = ay * gz - az * gy, az * gx - ax * gz, ax * gy - ay * gx
+    nu = math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
+    u1x, u1y, u1z = u1x / nu, u1y / nu, u1z / nu
+    u2x, u2y, u2z = gy * u1z - gz * u1y, gz * u1x - gx * u1z, gx * u1y - gy * u1x
+    # g1 × g2
+    cx = la[2] * gz - la[3] * gy
+    cy = la[3] * gx - la[1] * gz
+    cz = la[1] * gy - la[2] * gx
+    th = la[16] / tt
+    bx = x[0] + x[3] * th
+    by = x[1] + x[4] * th
+    bz = x[2] + x[5] * th
+    for r in range(2):
+        ux, uy, uz = (u1x, u1y, u1z) if r == 0 else (u2x, u2y, u2z)
+        for j in range(3):
+            H[r, j] = (ux * la[4 + j] + uy * la[7 + j] + uz * la[10 + j]) / tt
+        pred = H[r, 0] * bx + H[r, 1] * by + H[r, 2] * bz \
+            - (ux * la[13] + uy * la[14] + uz * la[15]) / tt
+        e[r] = (ux * cx + uy * cy + uz * cz) / tt - pred
+    for j in range(3):
+        H[2, j] = 0.0
+    e[2] = 0.0
+    clip = coef[_CLIP]
+    for r in range(2):
+        ei = -clip if -clip > e[r] else e[r]
+        e[r] = clip if clip < ei else ei
+    w[0] = (2.0 * coef[_LV_SIG2] + coef[_LV_ARW2] * tt) / (tt * tt)
+    w[1] = w[0]
+    w[2] = 1.0
+    # the gate: eᵀ(H6·P·H6ᵀ + W)⁻¹e over the two rows
+    Pb = np.empty((3, 3))
+    _bias_cov(P, th, Pb)
+    s00 = w[0]
+    s01 = 0.0
+    s11 = w[1]
+    for i in range(3):
+        for j in range(3):
+            s00 += H[0, i] * Pb[i, j] * H[0, j]
+            s01 += H[0, i] * Pb[i, j] * H[1, j]
+            s11 += H[1, i] * Pb[i, j] * H[1, j]
+    det = s00 * s11 - s01 * s01
+    d2 = (e[0] * e[0] * s11 - 2.0 * e[0] * e[1] * s01 + e[1] * e[1] * s00) / det
+    if d2 > coef[_LV_GATE2]:
+        return False
+    _kalman_update(P, H, th, e, w, x, S, Si, PHt, K, ns)
+    return True
+
+
 N_LP = 14
 """Low-pass channels of the filter: the accelerometer in frame I (3), R (9) and R·b (2)."""
 # the state, one array, so that the loop can run over a whole recording (run_quaternion_filter)
@@ -423,7 +578,15 @@ _REST_T, _STEADY_T, _DIST_T, _CALM_T, _WZ, _GREF, _TPREV = range(149, 156)
 _SNB, _SNP, _SETTLE_T, _RV = 156, 162, 198, 199  # snapshots of x (6) and P (36)
 _LBA, _LBB, _LB_CLK = 202, 244, 286  # the bias 1-2 lookbacks before: x (6) and P (36) each
 _TW = 287  # q_c's rotation about the world vertical at the start (w, z of its twist), held
-STATE_SIZE = 289
+_QCS = 289  # q_c where the turn condition began (turn_horizontal)
+# the tilt anchor (level_acc_mps2): whether there is one, its gravity in frame I (3), since it
+# ∫R dt (9), ∫R·b̂ dt (3), ∫θ dt, the time; the tight steady detector's time; the vibration
+# power (|a − short average|², averaged like the long average) now and at the anchor; the
+# accelerometer's direction in the sensor frame at the anchor (3)
+_LA_HAVE, _LA_G, _LA_M, _LA_MB, _LA_TH, _LA_T, _LA_RUN = 293, 294, 297, 306, 309, 310, 311
+_LA_VIB, _LA_VIB0, _LA_POSE = 312, 313, 314
+_NLA = 24
+STATE_SIZE = 317
 
 
 @njit(cache=True, nogil=True)
@@ -514,6 +677,7 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
         state[_RV + i] = coef[_REST_GYR] ** 2 / 3.0
 
 
+
 @njit(cache=True, nogil=True)
 def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out_b, out_p,
          out_rest, out_turn):
@@ -591,6 +755,14 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         lbb[i] = state[_LBB + i]
     lb_clk = state[_LB_CLK]
     t0w, t0z = state[_TW], state[_TW + 1]
+    qcs = np.empty(4)
+    for i in range(4):
+        qcs[i] = state[_QCS + i]
+    level = coef[_LV_ACC] > 0.0 and estimate
+    la = np.empty(_NLA)
+    for i in range(_NLA):
+        la[i] = state[_LA_HAVE + i]
+
     lookback = 2.0 * coef[_DIST_TAU]
     xin = np.empty(m)
     H = np.empty((3, 3))  # H, e, w: set whole by each update before use
@@ -629,6 +801,19 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
             dg += (rs[i] - rg[i]) ** 2
             da += (rsa[i] - ra[i]) ** 2
         steady = dg < coef[_REST_GYR] ** 2 and da < coef[_REST_ACC] ** 2
+        anchor = False  # a tilt anchor at this sample (level_acc_mps2)
+        if level:
+            nra = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
+            run0 = la[18]
+            vib = 0.0
+            for i in range(3):
+                vib += (acc[k, i] - rsa[i]) ** 2
+            la[19] += al * (vib - la[19])
+            if da < coef[_LV_ACC] ** 2 and abs(nra - g_ref) < coef[_LV_NORM]:
+                la[18] = run0 + dt
+            else:
+                la[18] = 0.0
+            anchor = run0 < coef[_LV_MIN] <= la[18]
         steady_time = steady_time + dt if steady else 0.0
         # the gyro's noise between the short and long averages, measured while steady: their
         # mean since it became steady, then averaged like the long average
@@ -655,6 +840,14 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         wz += ald * (vz - wz)
         h = 0.5 if dist_time > 0.0 else 1.0  # hysteresis: half the thresholds to stay
         off_g = dist > 0 and nrd - g_ref > h * dist and abs(wz) > h * coef[_TURN]
+        if off_g and coef[_TURN_H] > 0.0 and dist_time < coef[_DIST_MIN]:
+            # until confirmed, the excess horizontal (centripetal), by the attitude the gyro
+            # carried from where the condition began (the low-pass leans into a turn)
+            if dist_time == 0.0:
+                qcs[0], qcs[1], qcs[2], qcs[3] = cw, cx, cy, cz
+            pw, px, py, pz = _mul(qcs[0], qcs[1], qcs[2], qcs[3], gw, gx, gy, gz)
+            hx, hy, _ = _rot(pw, px, py, pz, rd[0], rd[1], rd[2])
+            off_g = math.sqrt(g_ref * g_ref + hx * hx + hy * hy) - g_ref > h * dist
         out_turn[k] = off_g
         if off_g and dist_time == 0.0:  # the low-pass and bias as they were when it left g
             for i in range(m):
@@ -695,6 +888,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     for j in range(6):
                         P[i, j] = snapp[6 * i + j]
                 b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, x[2] + x[5] * th
+
         if was and not disturbed:
             settle_time = 0.0
         else:
@@ -706,6 +900,22 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         gw, gx, gy, gz = _mul(gw, gx, gy, gz, dw, dx, dy, dz)
         nrm = math.sqrt(gw * gw + gx * gx + gy * gy + gz * gz)
         gw, gx, gy, gz = gw / nrm, gx / nrm, gy / nrm, gz / nrm
+        if level and la[0] > 0.0:  # since the anchor: ∫R dt, ∫R·b̂ dt, ∫θ dt, the time
+            if dt > coef[_STEP_CAP] or la[17] + dt > coef[_LV_MAX]:
+                la[0] = 0.0  # across a gap, or too long ago: no anchor
+            else:
+                for j in range(3):
+                    r0, r1, r2 = _rot(gw, gx, gy, gz, 1.0 if j == 0 else 0.0,
+                                      1.0 if j == 1 else 0.0, 1.0 if j == 2 else 0.0)
+                    la[4 + j] += r0 * ds
+                    la[7 + j] += r1 * ds
+                    la[10 + j] += r2 * ds
+                r0, r1, r2 = _rot(gw, gx, gy, gz, b[0], b[1], b[2])
+                la[13] += r0 * ds
+                la[14] += r1 * ds
+                la[15] += r2 * ds
+                la[16] += th * ds
+                la[17] += ds
         # --- accelerometer into frame I, low-pass there; the correction c (world x, y)
         c0 = 0.0
         c1 = 0.0
@@ -757,6 +967,26 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 if P[i, i] < coef[_P0]:
                     P[i, i] += coef[_V] * dt
             update = False
+            if anchor:  # a tilt anchor: against the last one, then the new one
+                ax_, ay_, az_ = _rot(gw, gx, gy, gz, ra[0], ra[1], ra[2])
+                na = math.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_)
+                ax_, ay_, az_ = ax_ / na, ay_ / na, az_ / na
+                v0, v1 = la[20], la[19]  # the same vibration at both (an offset of the mean
+                r2 = coef[_LV_VIBR] ** 2  # direction with it: the motors starting, 1.5 mrad)
+                pose = (ra[0] * la[21] + ra[1] * la[22] + ra[2] * la[23]) / nra
+                if la[0] > 0.0 and la[17] > 0.0 and v1 <= r2 * v0 and v0 <= r2 * v1 \
+                        and pose > coef[_LV_POSE]:  # and the same pose (level_pose_deg)
+                    if _anchor_update(la, ax_, ay_, az_, coef, P, x, H, e, w, S, Si,
+                                      PHt, K, 6 if coupled else 3):
+                        b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, \
+                            x[2] + x[5] * th
+                la[0] = 1.0
+                la[20] = la[19]
+                for i in range(3):
+                    la[21 + i] = ra[i] / nra
+                la[1], la[2], la[3] = ax_, ay_, az_
+                for i in range(4, 18):
+                    la[i] = 0.0
             if at_rest:
                 for i in range(3):
                     for j in range(3):
@@ -833,8 +1063,36 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         state[_LBA + i] = lba[i]
         state[_LBB + i] = lbb[i]
     state[_LB_CLK] = lb_clk
+    for i in range(4):
+        state[_QCS + i] = qcs[i]
+    for i in range(_NLA):
+        state[_LA_HAVE + i] = la[i]
     if n > 0:
         state[_TPREV] = t[n - 1]
+
+
+def anchor_reference(anc: dict, g2: np.ndarray, c: QuaternionCoefficients, x: np.ndarray,
+                     P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_anchor_update` written with numpy: the state (x, P) after the anchor ``anc``
+    (its gravity "g", the sums "M", "MB", "TH", "T" since) met the new one's gravity ``g2``
+    (as it was when the χ² gate refuses it)."""
+    g1, tt = anc["g"], anc["T"]
+    a = np.array([1.0, 0.0, 0.0]) if abs(g2[0]) < 0.6 else np.array([0.0, 1.0, 0.0])
+    u1 = np.cross(a, g2)
+    u1 = u1 / np.linalg.norm(u1)
+    U = np.stack([u1, np.cross(g2, u1)])
+    th = anc["TH"] / tt
+    H = U @ anc["M"] / tt
+    e = U @ np.cross(g1, g2) / tt - (H @ (x[:3] + x[3:] * th) - U @ anc["MB"] / tt)
+    e = np.clip(e, -c.bias_clip_rad_s, c.bias_clip_rad_s)
+    W = np.eye(2) * (2.0 * c.level_tilt_var_rad2 + c.level_arw2 * tt) / tt ** 2
+    H6 = np.hstack([H, th * H])
+    S = H6 @ P @ H6.T + W
+    if e @ np.linalg.solve(S, e) > c.level_gate2:
+        return x, P
+    K = P @ H6.T @ np.linalg.inv(S)
+    P = P - K @ H6 @ P
+    return x + K @ e, 0.5 * (P + P.T)
 
 
 def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: QuaternionCoefficients,
@@ -885,10 +1143,15 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
     g_ref = c.gravity_mps2
     y = x0.copy()
     snap = (s1.copy(), s2.copy(), y.copy())
+    q_cs = q_c.copy()  # q_c where the turn condition began (turn_horizontal)
     snap_bias = (x.copy(), P.copy())
     lb_a, lb_b = (x.copy(), P.copy()), (x.copy(), P.copy())  # one to two lookbacks ago, one
     lb_clk = 0.0
     settle_time = math.inf if aligned else 0.0
+    level = c.level_acc_mps2 > 0 and estimate
+    lv_run = 0.0  # the tilt anchors (level_acc_mps2): the steady time, vibration power, anchor
+    vib = 0.0
+    anc: dict | None = None
     out = QuaternionFilterResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)),
                                  np.zeros(n, bool), np.zeros(n, bool))
     for k in range(n):
@@ -909,6 +1172,13 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         rsa = rsa + als * (acc[k] - rsa)
         steady = (np.sum((rs - rg) ** 2) < c.rest_gyro_rad_s ** 2
                   and np.sum((rsa - ra) ** 2) < c.rest_acc_mps2 ** 2)
+        anchor = False
+        if level:  # the tilt anchors' steady detector and vibration power
+            run0 = lv_run
+            vib = vib + al * (float(np.sum((acc[k] - rsa) ** 2)) - vib)
+            lv_run = lv_run + dt if (np.sum((rsa - ra) ** 2) < c.level_acc_mps2 ** 2 and abs(
+                np.linalg.norm(ra) - g_ref) < c.level_norm_mps2) else 0.0
+            anchor = run0 < c.level_s <= lv_run
         steady_time = steady_time + dt if steady else 0.0
         av = max(al, dt / steady_time) if steady_time > 0 else 1.0
         rv = rv + av * ((rs - rg) ** 2 - rv)
@@ -924,6 +1194,11 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         h = 0.5 if dist_time > 0.0 else 1.0
         off_g = (c.disturbance_mps2 > 0 and np.linalg.norm(rd) - g_ref > h * c.disturbance_mps2
                  and abs(wz) > h * c.turn_rate_rad_s)
+        if off_g and c.turn_horizontal and dist_time < c.disturbance_min_s:
+            if dist_time == 0.0:  # until confirmed: horizontal, by the gyro since it began
+                q_cs = q_c.copy()
+            rh = quat.rotate(quat.multiply(q_cs, q_g), rd)[:2]
+            off_g = math.sqrt(g_ref ** 2 + float(rh @ rh)) - g_ref > h * c.disturbance_mps2
         out.turning[k] = off_g
         if off_g and dist_time == 0.0:
             snap = (s1.copy(), s2.copy(), y.copy())
@@ -948,6 +1223,15 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
         settle_time = 0.0 if was and not disturbed else settle_time + dt
         ds = min(dt, c.step_cap_s)
         q_g = quat.normalize(quat.multiply(q_g, quat.from_rotvec((gyr[k] - b) * ds)))
+        if level and anc is not None:  # since the anchor: ∫R dt, ∫R·b̂ dt, ∫θ dt, the time
+            if dt > c.step_cap_s or anc["T"] + dt > c.level_max_s:
+                anc = None
+            else:
+                R_g = quat.to_matrix(q_g)
+                anc["M"] = anc["M"] + R_g * ds
+                anc["MB"] = anc["MB"] + R_g @ b * ds
+                anc["TH"] += th * ds
+                anc["T"] += ds
         corr = None
         if c.tau_s > 0:
             if not disturbed:
@@ -974,6 +1258,17 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             grow = np.concatenate([np.diag(P)[:3] < c.bias_p0, np.zeros(3, bool)])
             P = P + np.diag(np.where(grow, c.bias_v_per_s * dt, 0.0))
             update: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (H, W, e)
+            if anchor:
+                g2 = quat.rotate(q_g, ra)
+                g2 = g2 / np.linalg.norm(g2)
+                r2 = c.level_vibration_ratio ** 2
+                pose = ra / np.linalg.norm(ra)
+                if anc is not None and anc["T"] > 0 and vib <= r2 * anc["vib"] \
+                        and anc["vib"] <= r2 * vib and pose @ anc["pose"] > c.level_pose_cos:
+                    x, P = anchor_reference(anc, g2, c, x, P)
+                    b = x[:3] + x[3:] * th
+                anc = {"g": g2, "M": np.zeros((3, 3)), "MB": np.zeros(3), "TH": 0.0, "T": 0.0,
+                       "vib": vib, "pose": pose}
             if at_rest:
                 update = np.eye(3), np.maximum(rv, 1e-16) * c.rest_noise_factor_s / dt, rg - b
             elif corr is not None and not disturbed and settle_time >= c.turn_settle_s:
