@@ -255,12 +255,13 @@ def _yaw_sigma_deg(r, t: np.ndarray) -> float:
 def _oracle_yaw_deg(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray) -> float:
     """The quaternion filter's yaw drift given the simulator's true bias (no estimate): what
     the rest of the yaw error (the attitude's own, the gyro's random walk and the Earth's rate,
-    which the truth leaves out) costs, the floor a bias estimate is judged against."""
-    from imucal.algo.attitude.quaternion_filter import run_quaternion_filter
+    which the truth leaves out) costs, the floor a bias estimate is judged against (the
+    method's settings, METHOD_QUATERNION: its turn test; the anchors need an estimate)."""
+    from imucal.algo.attitude.quaternion_filter import METHOD_QUATERNION, run_quaternion_filter
     from imucal.algo.attitude.tilt import initial_attitude
 
     r = run_quaternion_filter(d.gyro, d.accel, d.t, initial_attitude(d.accel, d.rate_hz),
-                              bias=truth_bias)
+                              METHOD_QUATERNION, bias=truth_bias)
     return _yaw_drift_deg(r.q, q_true)
 
 
@@ -420,13 +421,13 @@ def _held_start_yaw_deg(d: ImuData, q_true: np.ndarray, wb: np.ndarray,
     estimator can do that knows the bias perfectly at take-off and learns nothing in flight
     (where six axes do not observe the vertical axis's drift with the warming sensor's
     temperature and the rate random walk) — the yaw target beside it."""
-    from imucal.algo.attitude.quaternion_filter import run_quaternion_filter
+    from imucal.algo.attitude.quaternion_filter import METHOD_QUATERNION, run_quaternion_filter
     from imucal.algo.attitude.tilt import initial_attitude
 
     b = wb.copy()
     b[rest[1]:] = wb[rest[1] - 1]
     r = run_quaternion_filter(d.gyro, d.accel, d.t, initial_attitude(d.accel, d.rate_hz),
-                              bias=b)
+                              METHOD_QUATERNION, bias=b)
     return _yaw_drift_deg(r.q, q_true)
 
 
