@@ -60,7 +60,16 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          wander (on a simulated flight a 10 s window's mean misses by 1–3 mrad/s, where two
          hovers 12 s apart measure the drift to ≈ 0.1 mrad/s). Anchors are compared only in
          the same pose and at the same vibration (an accelerometer's errors tilt its
-         direction by where gravity falls and by rectified vibration).
+         direction by where gravity falls and by rectified vibration). The bias along
+         the vertical is left to these updates, correlations included: making it abstain
+         in flight (a consider update that leaves the bias and its coefficient along the
+         vertical seen in the sensor frame as they were; or the correlations between that
+         part and the rest of the state dropped before an update; or held unless the
+         update's own information about it is a fraction of its variance) was tried on
+         the simulated flights (seeds 0–5 and 12–51): yaw ≤ VQF's on 31–37 of 46, the
+         summed yaw 87.0–98.0° against 37/46 and 86.8° with none of them — what the
+         anchors say of the vertical, mostly through the correlations that the tilts
+         between them built, is worth more than its noise.
      The bias σ over time is √diag of the bias's covariance, [I, θI]·P·[I, θI]ᵀ.
   5. coordinated turns are left out: a turn banked φ reads g/cos φ along the body z axis, so the
      accelerometer alone would call it level. While the accelerometer's norm averaged over
