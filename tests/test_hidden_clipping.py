@@ -131,3 +131,24 @@ def test_simulate_says_what_its_adc_clipped(tmp_path):
                        tmp_path / f"d{r}.mcap").stdout for r in (2, 16)}
     assert "the ADC clipped internal samples at the full-scale range (±2 g" in out[2]
     assert "az 13 %" in out[2] and "ADC clipped" not in out[16]
+
+
+def _check(**kw):
+    sim = simulate(SimSettings(scenario="drone", vibration_g=4.0, **kw))
+    raw = np.concatenate([b.raw for b in sim.blocks()])
+    return hidden_clipping(raw[:, :3] * sim.config.accel_scale, raw[:, 4:] * sim.config.gyro_scale,
+                           sim.nominal_rate, sim.config.accel_range_g, sim.config.gyro_range_dps,
+                           mpu6050.G0)
+
+
+def test_the_readme_example_is_flagged():
+    """Finding T8-15: `simulate drone --vibration-g 4 --accel-range 2` (seed 0) moves az's mean
+    by −0.117 g, yet the DLPF leaves its windows 0.02–0.04 g of sample-to-sample change, under
+    the 0.05 g that counted as vibrating: 16 windows, no warning. Steady windows above the rest
+    level count too (STEADY_DEG). Over seeds 0–7: ±2 g flagged 6 of 8 (was 3), the same drones
+    at ±16 g 0 of 8 (was 2, seeds 6 and 7 at −0.08 and −0.035 g), the default drone 0 of 8."""
+    clipped, wide = _check(seed=0, accel_range_g=2), _check(seed=0, accel_range_g=16)
+    assert clipped.possible and clipped.mean_pulled_down, clipped
+    assert not wide.possible, wide
+    for seed in (6, 7):  # unclipped: no longer flagged
+        assert not _check(seed=seed, accel_range_g=16).possible

@@ -31,6 +31,11 @@ QUIET_G = 0.02
 MPU-6050's noise is a few mg at any DLPF setting)."""
 VIBRATING_G = 0.05
 """A window whose sample-to-sample RMS change is above this vibrates, g."""
+STEADY_DEG = 3.0
+"""A window whose accelerometer direction turns less than this between its halves' means, deg,
+and whose sample-to-sample change is at least :data:`QUIET_G`, vibrates too: the DLPF leaves
+little of a rotor's vibration sample to sample (a hovering drone's 0.02–0.04 g), while a turn of
+the sensor, which shortens a window's mean vector, is excluded (finding T8-15)."""
 MIN_WINDOWS = 4
 """At least this many windows of each kind (2 s) for the mean comparison."""
 MEAN_SHIFT_G = 0.03
@@ -82,7 +87,7 @@ def hidden_clipping(accel: np.ndarray, gyro: np.ndarray | None, rate_hz: float,
     w = int(round(WINDOW_S * rate_hz)) if np.isfinite(rate_hz) else 0
     w = max(w, 2)
     near = np.zeros(6, np.int64)
-    mean_mag, change = [], []
+    mean_mag, change, turn = [], [], []
     step = w * max(1, CHUNK_ROWS // w)  # whole windows a chunk at a time: bounded temporaries
     for i in range(0, len(accel), step):
         a = accel[i:i + step]
@@ -99,10 +104,17 @@ def hidden_clipping(accel: np.ndarray, gyro: np.ndarray | None, rate_hz: float,
             np.square(step2, out=step2)
             ss = step2[:, :, 0] + step2[:, :, 1] + step2[:, :, 2]
             change.append(np.sqrt(ss.mean(axis=1) / 2.0) / g0_mps2)
+            h = w // 2
+            first, second = blocks[:, :h].mean(axis=1), blocks[:, h:].mean(axis=1)
+            cos = np.einsum("ij,ij->i", first, second) / np.maximum(
+                np.linalg.norm(first, axis=1) * np.linalg.norm(second, axis=1), 1e-12)
+            turn.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
     rest = vib = None
     if mean_mag:
         mags, changes = np.concatenate(mean_mag), np.concatenate(change)
-        quiet, shaking = changes < QUIET_G, changes > VIBRATING_G
+        steady = np.concatenate(turn) < STEADY_DEG
+        quiet = changes < QUIET_G
+        shaking = (changes > VIBRATING_G) | (~quiet & steady)
         if quiet.sum() >= MIN_WINDOWS and shaking.sum() >= MIN_WINDOWS:
             rest = float(np.median(mags[quiet]))
             vib = float(np.median(mags[shaking]))
