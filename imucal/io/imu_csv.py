@@ -422,13 +422,13 @@ def _sample_instants(t: np.ndarray, path: Path, df: pd.DataFrame
     d = np.diff(t)
     if not d.size or (d > 0).all():
         return t, None
-    _stopped_clock(t, d, path)
     from imucal.algo.timebase import COARSER, FEW, GAP, quantised_timebase
 
-    qt = quantised_timebase(t)
     if (d < 0).any() or _duplicated_rows(df, d):
         check_time(t, path)
         return t, None  # (not reached: check_time refuses a step that is not positive)
+    _stopped_clock(t, d, path)  # (rows written twice are said as such, above)
+    qt = quantised_timebase(t)
     if qt is None:  # repeats of rows that differ, but not of a clock near the stamps' step
         check_rate_changes(t, path)  # (a logger switched to 500 Hz: that is the cause)
         _coarse_stamps(t, path)
