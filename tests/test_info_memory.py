@@ -74,6 +74,10 @@ def test_info_peaks_at_the_read_and_says_the_same(sim_dir):
     # other arrays (26 B) fit under the read's peak once the truth (60 B) and the host's log
     # times (8 B) are let go; kept, they came on top of it
     assert info <= read + 10 * n, (read / n, info / n, whole / n)
+    # and under it: the truth's values never decoded (read_session(truth=False)), nor the
+    # samples' float arrays (info's figures from the counts): on a 1 h 1 kHz session info's
+    # peak 403 -> 294 MB (the read's with the truth: 393 MB)
+    assert info <= read - 15 * n, (read / n, info / n, whole / n)
     assert whole >= read + 30 * n, (read / n, info / n, whole / n)  # what the test tells apart
     described = describe(path)
     assert described["has_truth"] and described["gap_count"] == 3

@@ -6,13 +6,14 @@ import math
 import warnings
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
 from imucal._memory import release
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits
-from imucal.io.imu_data import ImuData, from_session, session_timebase
+from imucal.io.imu_data import ImuData, session_timebase
 from imucal.io.load import SESSION_TOPICS, check_options_apply, is_session_file, load_imu
 from imucal.io.output import check_input_file
 from imucal.logs import log_kind
@@ -72,7 +73,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         tb = session_timebase(session)  # then the device times too are let go (8 B a sample)
         session = replace(session, device_time_us=np.empty(0, session.device_time_us.dtype))
         release()
-        _add_data(info, from_session(session, timebase=tb))
+        _add_counts(info, session, tb)  # from the counts: no float arrays of the samples
         return info
     else:
         data = load_imu(path, units, selection)
@@ -96,6 +97,58 @@ def describe_session(path: str | Path, data: ImuData, session: Session) -> dict:
     info = _session_info(Path(path), session)
     _add_data(info, data)
     return info
+
+
+class _Scaled:
+    """Rows of three columns of a session's raw counts from ``first``, times ``scale``, made
+    when indexed (``x[a:b]`` or ``x[a:b, k]``): the values :func:`from_session` would hold
+    (each its count's times the sensitivity), without the recording's float array."""
+
+    def __init__(self, raw: np.ndarray, first: int, scale: float) -> None:
+        self.raw, self.first, self.scale = raw, first, scale
+
+    def __len__(self) -> int:
+        return len(self.raw)
+
+    def __getitem__(self, key):
+        if isinstance(key, tuple):
+            rows, k = key
+            return self.raw[rows, self.first + k] * self.scale
+        return self.raw[key, self.first:self.first + 3] * self.scale
+
+
+def _add_counts(info: dict, session: Session, tb) -> None:
+    """:func:`_add_data` of the session's data (:func:`from_session` with the time base
+    ``tb``) — the same keys and values — from its counts: the temperatures decoded (8 B per
+    sample), the saturated rows counted and the clipping looked for a block at a time, so
+    info's peak is the read's, not the read's plus 70 B per sample of decoded arrays."""
+    from imucal import mpu6050
+    from imucal.algo.hidden_clipping import hidden_clipping
+    from imucal.io.imu_data import gaps_from_counter, temperature_values
+
+    cfg, raw = session.config, session.raw
+    gaps = gaps_from_counter(session.unwrapped_counter())
+    rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
+    temp: np.ndarray | None = temperature_values(raw)
+    if session.metadata.get("imucal.import", {}).get("temperature") == "none":
+        temp = None
+    saturated = 0
+    step = 1 << 16
+    for a in range(0, len(raw), step):
+        block = raw[a:a + step][:, [0, 1, 2, 4, 5, 6]]
+        saturated += int(((block == 32767) | (block == -32768)).any(axis=1).sum())
+    lite = ImuData(t=tb.t, accel=np.empty((0, 3)), gyro=np.empty((0, 3)), temp=temp,
+                   rate_hz=float(rate), source=cfg.source,
+                   name=session.path.name if session.path else "", gaps=gaps,
+                   lost_before=session.lost_before, lost_after=session.lost_after, config=cfg,
+                   restarts=np.asarray(session.restarts, np.int64))
+    check = None
+    if cfg.dlpf_cfg >= 0 and cfg.accel_range_g:  # as clipping_check (ranges, DLPF known)
+        check = hidden_clipping(cast(np.ndarray, _Scaled(raw, 0, cfg.accel_scale)),
+                                cast(np.ndarray, _Scaled(raw, 4, cfg.gyro_scale)),
+                                float(rate), cfg.accel_range_g, cfg.gyro_range_dps or None,
+                                mpu6050.G0)
+    _add_data(info, lite, saturated, check)
 
 
 def _lean(session: Session) -> Session:
@@ -135,7 +188,13 @@ says whether the list stops short); ``restarts`` the first this many restarts of
 (``restart_count`` counts them all)."""
 
 
-def _add_data(info: dict, data: ImuData) -> None:
+def _add_data(info: dict, data: ImuData, saturated: int | None = None,
+              check=None) -> None:
+    """``data``'s keys of info; ``saturated`` and ``check`` (its saturated rows and its
+    :func:`~imucal.analysis.saturation.clipping_check`, when counted already from the counts:
+    :func:`_add_counts`)."""
+    if saturated is None:
+        saturated = int(data.saturated.any(axis=1).sum()) if data.saturated is not None else 0
     info.update(
         samples=data.n,
         duration_s=data.duration_s,
@@ -155,11 +214,11 @@ def _add_data(info: dict, data: ImuData) -> None:
         temperature_c=None if data.temp is None else
         {"min": float(np.min(data.temp)), "max": float(np.max(data.temp)),
          "mean": float(np.mean(data.temp))},
-        saturated_samples=int(data.saturated.any(axis=1).sum()) if data.saturated is not None
-        else 0,
+        saturated_samples=saturated,
     )
     # a DLPF's output can hide clipping before it (docs/conventions.md, "Saturation")
     from imucal.analysis.saturation import hidden_clipping_warning
 
-    clipped = hidden_clipping_warning(data)
+    clipped = hidden_clipping_warning(data, check) if check is not None else \
+        hidden_clipping_warning(data) if data.accel.size else None
     info.update(possibly_clipped=clipped is not None, clipping_warning=clipped)
