@@ -243,6 +243,20 @@ def writer_before_checksums():
         (integrity.seal, mr.header, mr.data_end, SessionWriter._write_first_counter) = saved
 
 
+def close_nested(x: object, y: object) -> bool:
+    """Equal structure and strings, floats equal to 1e-12 relative: the simulator's truth as
+    another numpy release rounds it (1 ulp apart), where the counts are equal bit for bit."""
+    if isinstance(x, dict) and isinstance(y, dict):
+        return x.keys() == y.keys() and all(close_nested(x[k], y[k]) for k in x)
+    if isinstance(x, (list, tuple)) and isinstance(y, (list, tuple)):
+        return len(x) == len(y) and all(close_nested(p, q) for p, q in zip(x, y, strict=True))
+    if isinstance(x, float) or isinstance(y, float):
+        return isinstance(x, (int, float)) and isinstance(y, (int, float)) and bool(
+            np.isclose(x, y, rtol=1e-12, atol=1e-15))
+    return x == y
+
+
+
 @pytest.fixture(scope="session")
 def old_sample_log(tmp_path_factory):
     """``old_sample_log("flight.mcap")``: that sample log as imucal wrote it before the

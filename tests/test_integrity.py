@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, SHARED_DATA, run_here
+from conftest import ROOT, SHARED_DATA, close_nested, run_here
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -120,11 +120,16 @@ def test_sessions_written_before_the_checksums_read_as_the_sample_logs_do(name, 
     a = read_session(SAMPLES / name, check_blocks=True)
     b = read_session(old_sample_log(name), check_blocks=True)
     assert not a.truncated and not b.truncated and a.samples > 1000
-    assert np.array_equal(a.raw, b.raw) and np.array_equal(a.truth.q, b.truth.q)
-    assert a.config == b.config and a.truth_params == b.truth_params
+    assert np.array_equal(a.raw, b.raw) and np.array_equal(a.counter, b.counter)
+    # the truth is floating point made now by this numpy: equal to 1e-12 (conftest.close_nested)
+    assert np.allclose(a.truth.q, b.truth.q, rtol=0, atol=1e-12)
+    assert a.config == b.config and close_nested(a.truth_params, b.truth_params)
     # older imucal wrote no imucal.counter record (the first sample's counter) either
     assert a.metadata.pop(ss.COUNTER_METADATA) == {"first": str(int(a.counter[0]))}
-    assert a.metadata == b.metadata and a.poses == b.poses
+    truth_key = ss.TRUTH_METADATA
+    assert {k: v for k, v in a.metadata.items() if k != truth_key} == {
+        k: v for k, v in b.metadata.items() if k != truth_key}
+    assert close_nested([vars(p) for p in a.poses], [vars(p) for p in b.poses])
 
 
 # ----------------------------------------------------------------------- finding T15

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_here
+from conftest import ROOT, close_nested, run_here
 
 from imucal.session.reader import read_session
 
@@ -37,7 +37,7 @@ def test_sample_log_is_reproducible(tmp_path, command):
     assert np.array_equal(a.device_time_us, b.device_time_us)
     assert np.array_equal(a.log_time_ns, b.log_time_ns)
     assert a.config == b.config
-    assert _close([vars(p) for p in a.poses], [vars(p) for p in b.poses])
+    assert close_nested([vars(p) for p in a.poses], [vars(p) for p in b.poses])
     # metadata minus imucal.truth, whose floats are truth_params' (compared below)
     assert {k: v for k, v in a.metadata.items() if k != "imucal.truth"} == {
         k: v for k, v in b.metadata.items() if k != "imucal.truth"}
@@ -46,21 +46,9 @@ def test_sample_log_is_reproducible(tmp_path, command):
     assert np.array_equal(a.truth.counter, b.truth.counter)
     assert np.allclose(a.truth.q, b.truth.q, rtol=0, atol=1e-12)
     assert np.allclose(a.truth.omega, b.truth.omega, rtol=0, atol=1e-12)
-    assert _close(a.truth_params, b.truth_params)
+    assert close_nested(a.truth_params, b.truth_params)
     # the writer's layout: a writer change that alters it must regenerate the logs
     assert _layout(shipped) == _layout(tmp_path / "again.mcap")
-
-
-def _close(x: object, y: object) -> bool:
-    """Equal structure and strings, floats equal to 1e-12 relative."""
-    if isinstance(x, dict) and isinstance(y, dict):
-        return x.keys() == y.keys() and all(_close(x[k], y[k]) for k in x)
-    if isinstance(x, (list, tuple)) and isinstance(y, (list, tuple)):
-        return len(x) == len(y) and all(_close(p, q) for p, q in zip(x, y, strict=True))
-    if isinstance(x, float) or isinstance(y, float):
-        return isinstance(x, (int, float)) and isinstance(y, (int, float)) and bool(
-            np.isclose(x, y, rtol=1e-12, atol=1e-15))
-    return x == y
 
 
 def _layout(path: Path) -> tuple:
