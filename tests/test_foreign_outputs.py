@@ -68,11 +68,17 @@ def test_a_file_imucal_did_not_write_is_refused_and_replaced_with_force(tmp_path
 
 def test_the_readme_workflow_reruns_in_place(tmp_path, warm):
     """README: `calibrate -o cal.json`, then `tempcal … --calibration cal.json -o cal.json
-    --ardupilot tcal.parm --px4 tc.params`, twice; a calibration written by hand (keys in
+    --ardupilot tcal.parm --px4 tc.params`, twice (the second calibrate over tempcal's model
+    needs --force, as the README says); a calibration written by hand (keys in
     another order) is imucal's too; an empty file (mktemp) holds nothing to lose."""
     cal, parm, params = tmp_path / "cal.json", tmp_path / "tcal.parm", tmp_path / "tc.params"
-    for _ in range(2):
-        run_here("calibrate", SAMPLES / "six_position.mcap", "-o", cal)
+    for again in (False, True):
+        if again:  # cal.json now holds tempcal's model, which calibrate would not carry (T8-18)
+            before = cal.read_bytes()
+            proc = run_here("calibrate", SAMPLES / "six_position.mcap", "-o", cal, check=False)
+            assert_one_line_error(proc, "cal.json", "temperature model", "--force")
+            assert proc.returncode == 2 and cal.read_bytes() == before
+        run_here("calibrate", SAMPLES / "six_position.mcap", "-o", cal, *(["--force"] * again))
         run_here("tempcal", warm, "--calibration", cal, "-o", cal, "--ardupilot", parm,
                  "--px4", params)
         assert "temperature_model" in json.loads(cal.read_text())
