@@ -401,3 +401,30 @@ def test_report_accel_attitude_says_yaw_is_not_estimated(tmp_path, flight_sessio
     text = html.read_text()
     assert "Yaw is not estimated (0): the accelerometer gives roll and pitch only." in text
     assert "Yaw comes from the gyro alone" not in text
+
+
+@pytest.mark.parametrize("method", ["smoother", "quaternion", "vqf-offline"])
+def test_report_own_attitude_of_the_sample_flight_is_not_warned(tmp_path, method):
+    """Session 8 T8-14: `report sample_logs/flight.mcap --attitude` of the attitude `fuse`
+    had just written from it warned 'an attitude of another recording?' (smoother 5°,
+    quaternion 6°, vqf-offline 5°): the rests' 1 g check used 1 g itself, while the sample
+    flight's uncalibrated accelerometer reads 1.106 g at rest on the ground — 89 % of the
+    ground rests were left out and the hovers (specific force tilted off the vertical by the
+    thrust) decided; its own truth read 4.6° off. On the recording's own 1 g the truth reads
+    2.5° off the accelerometer and these attitudes under 2.5° (conventions §3.5)."""
+    from imucal.analysis.fuse import attitude_on, quasi_static, reference_on
+    from imucal.analysis.reference_check import vertical_disagreement
+    from imucal.io.attitude_csv import read_attitude_csv
+    from imucal.io.load import load_imu
+
+    flight = ROOT / "sample_logs" / "flight.mcap"
+    d = load_imu(flight)
+    rest = quasi_static(d)
+    found = vertical_disagreement(d.accel, reference_on(d), rest)
+    assert found is not None and 2.0 < found[0] < 2.8, found  # 4.62° against 1 g itself
+    att = tmp_path / "att.csv"
+    run_here("fuse", flight, "--method", method, "-o", att)
+    found = vertical_disagreement(d.accel, attitude_on(d, *read_attitude_csv(att), "a").q, rest)
+    assert found is not None and found[0] < 2.5, found
+    proc = run_here("report", flight, "--attitude", att, "-o", tmp_path / "r.csv")
+    assert "vertical disagrees" not in proc.stderr, proc.stderr

@@ -44,6 +44,17 @@ sample flight, a simulated flight, test.BIN, sample_log_small.ulg, multi_positio
 integrates without gravity (7.6° after multi_position's 3 minutes); the sample flight's
 smoother attitude shown for test.BIN is 5.2° off (session 6 T6-9)."""
 
+LEVEL_PERCENTILE = 10.0
+SCALE_TOLERANCE = 0.11
+"""The rests' 1 g is the recording's own: the :data:`LEVEL_PERCENTILE` th percentile of the
+acceleration's magnitude over the rest samples (a turn, a climb or a tilted hover only add to
+it, so the least of it is the level rests'), within ±:data:`SCALE_TOLERANCE` of 1 g — an
+uncalibrated MPU-6050's sensitivity (±3 %) and z offset (±80 mg), its datasheet. Against 1 g
+itself the sample flight's uncalibrated accelerometer (1.106 g at rest on the ground) kept 11 %
+of its ground rests and mostly its hovers, where the thrust tilts the specific force off the
+vertical: its own truth read 4.6° off, imucal's smoother attitude 4.9° (session 8 T8-14); on the
+recording's own 1 g they read 2.5° and 1.7° (quaternion 2.0°, vqf-offline 1.6°)."""
+
 MIN_REST_SAMPLES = 20
 """Fewer rest samples with a known reference attitude than this: no check."""
 
@@ -131,19 +142,31 @@ def _median_angle_deg(up: np.ndarray, a_unit: np.ndarray) -> float:
     return float(np.degrees(np.median(np.arccos(c))))
 
 
+def rest_one_g(norm: np.ndarray) -> float:
+    """The recording's 1 g (m/s²) from the acceleration's magnitude at its rest samples
+    (:data:`LEVEL_PERCENTILE`, :data:`SCALE_TOLERANCE`); 1 g itself without any."""
+    if not len(norm):
+        return mpu6050.G0
+    level = float(np.percentile(norm, LEVEL_PERCENTILE))
+    return float(np.clip(level, (1 - SCALE_TOLERANCE) * mpu6050.G0,
+                         (1 + SCALE_TOLERANCE) * mpu6050.G0))
+
+
 def vertical_disagreement(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndarray
                           ) -> tuple[float, list[tuple[float, Reading]]] | None:
     """(median angle, degrees, between the reference's vertical in the documented reading and
     the accelerometer's at the ``rest`` samples; each other reading's median angle, best
     first), or None when fewer than :data:`MIN_REST_SAMPLES` rest samples have a reference.
-    Rest samples whose acceleration is more than :data:`STEADY_G` from 1 g are left out: a
+    Rest samples whose acceleration is more than :data:`STEADY_G` from the recording's 1 g
+    (:func:`rest_one_g`) are left out: a
     steady banked turn passes fuse's rest detector (its rates and specific force constant)
     while the accelerometer reads g / cos(bank) along the body's z (a simulated drone, seed 3:
     its truth 21° "off" at such rests, warned, before session 6 T6-17)."""
     ok = rest & np.all(np.isfinite(q_ref), axis=1)
     a = accel[ok]
     norm = np.linalg.norm(a, axis=1)
-    good = (norm > 0) & (np.abs(norm - mpu6050.G0) <= STEADY_G * mpu6050.G0)  # not a turn
+    one_g = rest_one_g(norm)
+    good = (norm > 0) & (np.abs(norm - one_g) <= STEADY_G * one_g)  # not a turn
     if int(good.sum()) < MIN_REST_SAMPLES:
         return None
     a_unit = a[good] / norm[good, None]
