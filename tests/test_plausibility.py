@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -286,3 +287,42 @@ def test_another_boards_calibration_is_warned(tmp_path):
     r = fuse(apply_calibration(d, read_calibration(own)), fuse_settings("complementary"))
     left = [n for n in r.notes if "pre-flight gyro bias removed" in n][0]
     assert max(abs(float(x)) for x in left.split("[")[1].split("]")[0].split(",")) < 1.0, left
+
+
+def test_another_boards_calibration_is_warned_by_export_report_and_tempcal(tmp_path):
+    """Session 8 T8-16: fuse, drift and preflight warned another board's --calibration, but
+    export wrote its corrected CSV, report its HTML and table, and tempcal merged this board's
+    temperature model into that board's file without a word. The same check (the still gyro
+    bias left after the file: the first rest's for export/report, the warm-up's fitted bias at
+    the file's temperature for tempcal): sample_logs/flight.mcap (seed 4) with seed 2's
+    calibration keeps 10.3 deg/s (as fuse says), with its own a fraction of a deg/s — warned
+    only with the other, on stderr and in the HTML."""
+    flight = ROOT_SAMPLES / "flight.mcap"
+    own, other = tmp_path / "own.json", tmp_path / "other.json"
+    mp = tmp_path / "mp4.mcap"
+    simulate(SimSettings(scenario="multi-position", seed=4, poses=26,
+                         samples_per_pose=400)).write(mp)
+    run_here("calibrate", mp, "-o", own)
+    run_here("calibrate", ROOT_SAMPLES / "multi_position.mcap", "-o", other)
+    warm = tmp_path / "warm4.mcap"
+    simulate(SimSettings(scenario="warm-up", seed=4, duration_s=600.0)).write(warm)
+    for cal, warned in ((own, False), (other, True)):
+        runs = [("export", flight, "--calibration", cal, "-o", tmp_path / "x.csv"),
+                ("report", flight, "--calibration", cal, "-o", tmp_path / "r.csv"),
+                ("report", flight, "--calibration", cal, "-o", tmp_path / "r.html")]
+        for args in runs:
+            proc = run_here(*args, "--force")
+            said = [x for x in proc.stderr.splitlines() if "another board's" in x]
+            assert len(said) == int(warned), (args, proc.stderr)
+            if warned:
+                assert "still gyro bias is still 10.3 deg/s" in said[0], said
+        html = (tmp_path / "r.html").read_text()
+        assert ("probably another board" in html) is warned
+        assert "applied (--calibration)" in html
+        obj = json.loads(run_here("tempcal", warm, "--calibration", cal, "--json").stdout)
+        said = [x for x in obj["warnings"] if "another board's" in x]
+        assert len(said) == int(warned), obj["warnings"]
+        if warned:
+            m = re.search(r"gyro bias at [\d.]+ °C \(the file's temperature\) is still "
+                          r"([\d.]+) deg/s", said[0])
+            assert m and abs(float(m.group(1)) - 10.3) < 1.0, said

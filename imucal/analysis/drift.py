@@ -489,7 +489,7 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
             allan=result, fits=fits, fit_start=start,
         )
     if moved is None:  # a still recording's mean gyro is its bias: as fuse and preflight warn
-        from imucal.analysis.fuse import calibrated_bias_warning
+        from imucal.analysis.board_check import calibrated_bias_warning
 
         other = calibrated_bias_warning(data, sensors["gyro"].mean)
         if other:

@@ -52,6 +52,10 @@ from imucal.algo.attitude.quaternion_filter import (
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, start_in_motion, tilt_quaternion
 from imucal.algo.attitude.vqf_wrapper import fill_holes, vqf_run
+from imucal.analysis.board_check import (
+    CALIBRATED_BIAS_LIMIT_DPS,
+    calibrated_bias_warning,
+)
 from imucal.analysis.fuse_settings import (
     DEFAULT_FUSE,
     FUSE_TYPES,
@@ -127,29 +131,6 @@ class FuseResult:
             prev = y[-1]
         return (float(np.degrees(r[-1])), float(np.degrees(p[-1])),
                 float(np.degrees(prev + total)))
-
-
-CALIBRATED_BIAS_LIMIT_DPS = 5.0
-"""The largest still gyro bias a calibrated MPU-6050 plausibly shows, deg/s: its bias moves by
-about 1 deg/s from one power-up to the next and by at most ≈ 0.3 deg/s per °C away from the
-calibration's temperature (datasheet: ZRO variation ±20 deg/s over −40…85 °C), so 5 deg/s
-allows a board ≈ 10 °C off; an uncalibrated board's own bias is up to ±20 deg/s (datasheet
-initial ZRO tolerance), so another board's calibration typically leaves ≈ 10 deg/s or more."""
-
-
-def calibrated_bias_warning(data: ImuData, bias: np.ndarray) -> str | None:
-    """A warning when ``data`` has a calibration applied (``--calibration``) and its still
-    gyro bias ``bias`` (rad/s) is still beyond :data:`CALIBRATED_BIAS_LIMIT_DPS` on some
-    axis: the calibration is probably another board's (or an old one)."""
-    from imucal.io.calibration_file import CALIBRATION_APPLIED
-
-    worst = float(np.degrees(np.abs(bias)).max())
-    if CALIBRATION_APPLIED not in data.notes or worst <= CALIBRATED_BIAS_LIMIT_DPS:
-        return None
-    return (f"after --calibration the still gyro bias is still {worst:.1f} deg/s (a calibrated "
-            f"MPU-6050 keeps within ≈ {CALIBRATED_BIAS_LIMIT_DPS:g} deg/s): the calibration "
-            "file is probably another board's, or this board's from long ago; calibrate this "
-            "board (imucal calibrate) and give that file")
 
 
 def _bias0(data: ImuData, initial: bool, notes: list[str],

@@ -249,7 +249,7 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
         warnings.append("no --calibration given: the accelerometer and gyro matrices written are "
                      "the identity; give the calibration file to keep them")
     else:
-        from imucal.analysis.fuse import calibrated_bias_warning
+        from imucal.analysis.board_check import calibrated_bias_warning
 
         other = calibrated_bias_warning(data, residual)
         if other is not None:  # the file written would keep that board's matrices (session 4 T14)

@@ -42,6 +42,8 @@ class ReportContent:
     sweep: SweepResult | None = None
     tempcal: TempcalResult | None = None
     """The temperature model of a still recording through ≥ 10 °C (imucal.analysis.tempcal)."""
+    calibration_warning: str | None = None
+    """``--calibration`` probably another board's (imucal.analysis.board_check), else None."""
 
 
 STILL_FRACTION = 0.97
@@ -100,6 +102,10 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
 
     data = apply_calibration(raw, calibration) if calibration is not None else raw
     content = ReportContent(data=data, raw=raw, info=info, q_true=q_true)
+    if calibration is not None:  # as fuse, drift and preflight warn (session 8 T8-16)
+        from imucal.analysis.board_check import other_board_warning
+
+        content.calibration_warning = other_board_warning(raw, calibration)
     still = still_fraction(raw, float(quasi_static(raw, min_s=1.0).mean())
                            if raw.n > 10 else 0.0)
     if tries_calibration(bool(raw.poses), still) and not (table_only and

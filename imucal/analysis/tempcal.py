@@ -442,6 +442,11 @@ def tempcal(data: ImuData, settings: TempcalSettings = DEFAULT_TEMPCAL,
             warnings.append(f"the input calibration was made at {ref:.1f} °C, outside the "
                             f"warm-up's {bins.t_min_c:.1f} … {bins.t_max_c:.1f} °C: its "
                             "temperature is clamped to the range")
+        from imucal.analysis.board_check import tempcal_board_warning
+
+        other = tempcal_board_warning(gyro.model.evaluate(ref), static, float(ref))
+        if other:  # another board's static part (session 8 T8-16)
+            warnings.append(other)
     else:
         ref = settings.reference_temperature_c
         if ref is None:

@@ -92,6 +92,11 @@ def export_cmd(
             return
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic, truth=reference is not None)
+    if calibration is not None:  # as fuse, drift and preflight warn (session 8 T8-16)
+        from imucal.analysis.board_check import other_board_warning
+
+        if w := other_board_warning(data):
+            warn(w)
     from dataclasses import replace
 
     from imucal.logs.common import FRD_TO_SENSOR, converted_from_frd

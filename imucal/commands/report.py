@@ -119,6 +119,10 @@ def report_cmd(
     content = analyse(raw, info=info, calibration=cal, attitude=att,
                       method=None if method is None else method.value,
                       q_true=q_true, table_only=suffix == ".csv" and summary is None)
+    if content.calibration_warning:
+        from imucal.commands.common import warn
+
+        warn(content.calibration_warning)
     if suffix == ".csv":
         with atomic_output(output) as tmp:
             write_csv(tmp, content)
@@ -178,6 +182,10 @@ def _table_of_counts(session: Path, output: Path, calibration: Path | None,
         if w := temperature_warning_of(temp, session.name, cal, counts.rate_hz):
             warn(w)
         del temp
+        from imucal.analysis.board_check import other_board_warning_of_counts
+
+        if w := other_board_warning_of_counts(counts, cal):  # session 8 T8-16
+            warn(w)
     moving = still < STILL_FRACTION
     poses = bool(counts.session is not None and counts.session.poses)
     data, note = None, None

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from imucal.algo import quaternion as quat
+from imucal.io.calibration_file import CALIBRATION_APPLIED
 from imucal.mpu6050 import G0
 from imucal.report import plots
 from imucal.report.html_report import Report, Section
@@ -16,7 +17,8 @@ def _f(v, fmt="%.4g"):
     return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt % v
 
 
-def session_section(report: Report, data, info: dict | None = None, prefix: str = "") -> None:
+def session_section(report: Report, data, info: dict | None = None, prefix: str = "",
+                    calibration_warning: str | None = None) -> None:
     s = report.add(Section(f"{prefix}session", f"Session: {data.name}"))
     rows = [["samples", f"{data.n:,}"], ["duration", f"{data.duration_s:.2f} s"],
             ["rate", f"{data.rate_hz:.3f} Hz"], ["source", data.source],
@@ -35,7 +37,12 @@ def session_section(report: Report, data, info: dict | None = None, prefix: str 
             rows.append(["note", cfg.note])
     if info and info.get("truncated"):
         rows.append(["file", f"truncated: {info.get('truncation', '')}"])
+    if CALIBRATION_APPLIED in data.notes:
+        rows.append(["calibration", "applied (--calibration): the sections show the corrected "
+                     "samples"])
     s.table(["", "value"], rows)
+    if calibration_warning:
+        s.text("warning: " + calibration_warning, "note")
     if len(data.gaps):
         s.heading("Gaps")
         s.table(["at t, s", "sample", "samples lost"],

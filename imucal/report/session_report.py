@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 
 
 def add_sections(report: Report, c: ReportContent, prefix: str = "") -> None:
-    builder.session_section(report, c.data, c.info, prefix)
+    builder.session_section(report, c.data, c.info, prefix, c.calibration_warning)
     spans = [(iv.start, iv.stop) for iv in c.calibration.intervals] if c.calibration else None
     builder.timeseries_section(report, c.raw, spans, prefix)
     if c.calibration is not None:
