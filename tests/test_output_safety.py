@@ -146,3 +146,78 @@ def test_fifos_and_devices_are_refused_not_waited_on(tmp_path):
     assert "empty" not in proc.stderr
     proc = _run("fuse", SAMPLES / "flight.mcap", "-o", "/dev/null")  # still written in place
     assert proc.returncode == 0, proc.stderr
+
+
+def _another_run_writes(monkeypatch, out, text=b"the other run's recording"):
+    """Another run finishing at ``out`` while this one writes: its file appears just before
+    this run's rename (at the fsync of this run's finished temporary file)."""
+    real = os.fsync
+
+    def fsync(fd):
+        if not out.exists():
+            out.write_bytes(text)
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    return text
+
+
+@pytest.mark.parametrize("links", [True, False])
+def test_atomic_output_without_replace_keeps_a_file_that_appeared(tmp_path, monkeypatch,
+                                                                   links):
+    """Session 8 T8-19: a file that appears at -o while a recording is written (another run
+    passed the same check at its start) is kept, this one refused; hard links or not."""
+    from imucal.errors import ImucalError
+    from imucal.io.output import atomic_output
+
+    out = tmp_path / "race.mcap"
+    if not links:
+        def no_link(src, dst):
+            raise OSError(1, "Operation not permitted")  # EPERM: a FAT stick
+
+        monkeypatch.setattr(os, "link", no_link)
+    with atomic_output(out, replace=False) as tmp:  # nothing there: written as before
+        tmp.write_bytes(b"first")
+    assert out.read_bytes() == b"first"
+    out.unlink()
+    other = _another_run_writes(monkeypatch, out)
+    with pytest.raises(ImucalError, match=r"-o .*race\.mcap appeared while this ran \(25 "
+                       r"bytes\) — another run wrote it\? It is kept and this session is not "
+                       "written"):
+        with atomic_output(out, replace=False) as tmp:
+            tmp.write_bytes(b"second")
+    assert out.read_bytes() == other
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["race.mcap"]  # no .part left
+    with atomic_output(out) as tmp:  # replace (--force): the new file
+        tmp.write_bytes(b"third")
+    assert out.read_bytes() == b"third"
+
+
+def test_two_runs_to_one_output_never_lose_a_recording(tmp_path, monkeypatch):
+    """Session 8 T8-19: `simulate -o race.mcap` twice at once both said "wrote" and the later
+    rename replaced the other's recording; so could import and repair. The later one is now
+    refused (exit 2, one line), the first's file kept; with --force it replaces it."""
+    from conftest import SHARED_DATA
+
+    broken = tmp_path / "broken.mcap"
+    run_here("simulate", "static", "--duration", "60", "-o", broken)
+    data = broken.read_bytes()
+    broken.write_bytes(data[: len(data) * 2 // 3])  # cut short: what repair takes
+    ulg = SHARED_DATA / "flight_logs" / "sample_log_small.ulg"
+    runs = [("simulate", "static", "--duration", "5"), ("repair", broken)]
+    if ulg.exists():
+        runs.append(("import", ulg))
+    for args in runs:
+        out = tmp_path / f"{args[0]}.mcap"
+        with monkeypatch.context() as m:
+            other = _another_run_writes(m, out)
+            proc = run_here(*args, "-o", out, check=False)
+        errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("imucal: error:")]
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert len(errors) == 1 and "appeared while this ran" in errors[0] and "It is kept" \
+            in errors[0] and "add --force to replace the session" in errors[0], proc.stderr
+        assert "wrote" not in proc.stdout + proc.stderr.replace("another run wrote", "")
+        assert out.read_bytes() == other, args
+        assert [p.name for p in tmp_path.iterdir() if ".part" in p.name] == []
+        run_here(*args, "-o", out, "--force")
+        assert out.read_bytes()[:8] == b"\x89MCAP0\r\n", args

@@ -69,7 +69,7 @@ def import_cmd(
     if data.log_info is None:
         raise ImucalError(f"{log} is not a flight log (.ulg, .bin, ROS 2 bag): sessions and "
                           "CSVs are read directly by every command")
-    with atomic_output(output) as tmp:
+    with atomic_output(output, replace=force) as tmp:  # another run's -o kept (T8-19)
         res = import_log(data, tmp, ros_imu=ros_imu,
                          compression=mcap_compression(compression), layout=Layout(layout).value,
                          source_file=log.name)

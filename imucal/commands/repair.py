@@ -59,7 +59,7 @@ def repair_cmd(
             session, broken, "so there is nothing to repair (nothing was written)"))
     had_ros_imu = any(c.get("topic") == ROS_IMU_TOPIC for c in session.channels)
     with_ros_imu = had_ros_imu if ros_imu is None else ros_imu
-    with atomic_output(output) as tmp:
+    with atomic_output(output, replace=force) as tmp:  # another run's -o kept (T8-19)
         write_session(tmp, session, ros_imu=with_ros_imu,
                       extra_metadata=repair_metadata(session, broken.name,
                                                      ros_imu=with_ros_imu),

@@ -142,7 +142,7 @@ def simulate_cmd(
                   TimeRemainingColumn(), console=err_console, transient=True,
                   disable=sim.n_out < PROGRESS_SAMPLES or not progress_shown()) as progress:
         task = progress.add_task(scenario_name, total=sim.n_out)
-        with atomic_output(output) as tmp:
+        with atomic_output(output, replace=force) as tmp:  # another run's -o kept (T8-19)
             n = sim.write(tmp, compression=mcap_compression(compression),
                           progress=lambda k: progress.update(task, completed=k), ros_imu=ros_imu,
                           layout=Layout(layout).value)

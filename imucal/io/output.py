@@ -396,10 +396,14 @@ def _is_special(path: Path) -> bool:
 
 
 @contextlib.contextmanager
-def atomic_output(path: str | Path) -> Iterator[Path]:
+def atomic_output(path: str | Path, replace: bool = True, name: str = "-o",
+                  what: str = "session") -> Iterator[Path]:
     """Yield the path to write to; on success it becomes ``path`` (synced, renamed into place),
     on any error it is removed and ``path`` is untouched. OS errors (a missing folder, no
-    permission, a full disk) become an ImucalError naming ``path``."""
+    permission, a full disk) become an ImucalError naming ``path``. ``replace`` False (a
+    recording written without --force, :func:`refuse_existing` passed at the start): a file
+    that appeared at ``path`` meanwhile — another run's recording — is never replaced
+    (:func:`_link_into_place`); this one is refused then, naming ``name`` and ``what``."""
     path = Path(path)
     if path.is_symlink() and not _is_special(path):  # replace the file the link leads to,
         path = Path(os.path.realpath(path))  # and keep the link (/dev/stdout is opened as is)
@@ -423,7 +427,10 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
             os.fsync(fd)
         finally:
             os.close(fd)
-        os.replace(tmp, path)
+        if replace:
+            os.replace(tmp, path)
+        else:
+            _link_into_place(tmp, path, name, what)
     except OSError as exc:
         with contextlib.suppress(OSError):
             tmp.unlink()
@@ -432,6 +439,42 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+
+
+def _link_into_place(tmp: Path, path: Path, name: str, what: str) -> None:
+    """``tmp`` becomes ``path`` unless a file is there: a hard link (which fails when ``path``
+    exists, atomically, unlike a rename), then ``tmp`` removed. Two runs writing one -o both
+    passed the check at their start (session 8 T8-19: two `simulate -o race.mcap` both said
+    "wrote", and the later rename replaced the other's recording): the later one is refused,
+    its file removed, the first one's kept. Where hard links are not supported (FAT, some
+    network shares) the check is made just before the rename."""
+    import errno
+
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        _refuse_appeared(tmp, path, name, what)
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EMLINK,
+                             errno.EXDEV, errno.ENOSYS):
+            raise
+        if path.exists() or path.is_symlink():
+            _refuse_appeared(tmp, path, name, what)
+        os.replace(tmp, path)
+        return
+    tmp.unlink()
+
+
+def _refuse_appeared(tmp: Path, path: Path, name: str, what: str) -> None:
+    with contextlib.suppress(OSError):
+        tmp.unlink()
+    try:
+        size = f" ({path.stat().st_size:,} bytes)"
+    except OSError:
+        size = ""
+    raise ImucalError(f"{name} {path} appeared while this ran{size} — another run wrote it? "
+                      f"It is kept and this {what} is not written: run again with another name, "
+                      f"or add --force to replace the {what}")
 
 
 def describe_os_error(exc: OSError, path: str | Path | None = None) -> str:
