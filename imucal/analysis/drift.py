@@ -142,6 +142,8 @@ class SensorDrift:
     fits: list[NoiseFit]
     fit_start: FitStart
     """Where the noise fit starts and why."""
+    trend_sigma_per_hour: np.ndarray | None = None
+    """The trend's 1σ (:func:`trend_sigma`; NaN where not determined), per hour."""
 
     def term(self, name: str) -> list[float | None]:
         return [f.terms[name].value for f in self.fits]
@@ -236,6 +238,7 @@ class DriftResult:
                                                      v / math.sqrt(self.rate_hz) for v in rw],
                 },
                 "drift_trend_per_hour": s.trend_per_hour.tolist(),
+                "drift_trend_sigma_per_hour": _finite_or_none(s.trend_sigma_per_hour),
                 "temperature_slope_per_c": None if s.temp_slope is None else s.temp_slope.tolist(),
                 "temperature_fit_r2": None if s.temp_r2 is None else s.temp_r2.tolist(),
                 "window_estimates": {"t_s": s.series_t.tolist(), "values": s.series.tolist(),
@@ -310,6 +313,35 @@ def _series(data: ImuData, x: np.ndarray, clip: ClipSettings):
     if not ts:
         return np.zeros(0), np.zeros((0, 3)), None
     return np.concatenate(ts), np.concatenate(vs), (np.concatenate(temps) if temps else None)
+
+
+def _finite_or_none(v: np.ndarray | None) -> list[float | None] | None:
+    """A JSON list: NaN (not determined) as null."""
+    return None if v is None else [float(x) if math.isfinite(x) else None for x in v]
+
+
+def trend_sigma_per_hour(t_w: np.ndarray, est: np.ndarray, fits: list[NoiseFit]) -> np.ndarray:
+    """The 1σ of the trend (per hour) of the window estimates ``est`` (M×3) at ``t_w``
+    (imucal/algo/trend.slope_sigma, session 8 T8-13): their white noise from adjacent windows
+    (half the mean squared difference within a segment's run; the clipping and quantization
+    included), the bias random walk K from each axis' Allan fit (its upper bound where the
+    curve does not resolve it: σ then errs large; 0 where neither). Bias instability and a
+    Gauss–Markov bias are not counted."""
+    from imucal.algo.trend import slope_sigma
+
+    if len(est) < 3:
+        return np.full(3, np.nan)
+    d = np.diff(est, axis=0)
+    dt = np.diff(t_w)
+    adjacent = dt <= 1.5 * float(np.median(dt))  # not across a gap
+    if not adjacent.any():
+        return np.full(3, np.nan)
+    window_var = 0.5 * np.mean(d[adjacent] ** 2, axis=0)
+    k = []
+    for f in fits:
+        term = f.terms["random_walk"]
+        k.append(term.value if term.value is not None else term.upper_bound or 0.0)
+    return slope_sigma(t_w, window_var, np.asarray(k, float)) * 3600.0
 
 
 def _linfit(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -477,6 +509,7 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
             warnings.append(f"the {sensor}'s Allan curve peaks at {_ms(start.adev_peak_s)}, "
                             f"and its noise fit starts at {_ms(start.tau_min_s)}: a bias "
                             "process, not the low-pass? pass --dlpf/--bandwidth-hz")
+        trend_sigma = trend_sigma_per_hour(t_w, est, fits)
         st, sv = _decimate(t_w, est, settings.max_series_points)
         stemp = None if temp_w is None else _decimate(t_w, temp_w[:, None],
                                                       settings.max_series_points)[1][:, 0]
@@ -486,7 +519,7 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
             clipped_sigma=est.std(axis=0, ddof=1) / math.sqrt(len(est)) if len(est) > 1
             else np.zeros(3),
             series_t=st, series=sv, series_temp=stemp, trend_per_hour=trend, temp_slope=tslope, temp_r2=tr2,
-            allan=result, fits=fits, fit_start=start,
+            allan=result, fits=fits, fit_start=start, trend_sigma_per_hour=trend_sigma,
         )
     if moved is None:  # a still recording's mean gyro is its bias: as fuse and preflight warn
         from imucal.analysis.board_check import calibrated_bias_warning

@@ -138,6 +138,11 @@ def _print(r) -> None:
         for label, key, scale, fmt in rows[name]:
             if key in ("white", "bias_instability", "random_walk"):
                 cells = [_term_cell(f.terms[key], scale, fmt) for f in s.fits]
+            elif key == "trend_per_hour":  # with its 1σ (session 8 T8-13)
+                from imucal.report.numbers import trend_cell
+
+                cells = [trend_cell(v, e, scale, fmt) for v, e in
+                         zip(s.trend_per_hour, _sigmas(s.trend_sigma_per_hour), strict=True)]
             else:
                 cells = [_fmt(v, scale, fmt) for v in getattr(s, key).tolist()]
             t.add_row(label, *cells)
@@ -156,7 +161,8 @@ def _print(r) -> None:
     console.print("  — : the curve does not show that term (e.g. no flat bias-instability "
                   "floor); ≤ : not resolved (the recording is too short), an upper bound from "
                   "the longest τ; ± : the 68 % interval from the Allan curve's degrees of "
-                  "freedom")
+                  "freedom (the trend's: its 1σ from the white noise and the random walk; a "
+                  "trend within 2σ of 0 is no evidence of drift)")
     for w in result_notes(r):
         console.print(f"  {escape(str(w))}")
 
@@ -168,6 +174,10 @@ def result_notes(r) -> list[str]:
         chosen = ["+".join(f.chosen) for f in r.sensors[name].fits]
         out.append(f"{name} noise model (by BIC, per axis x/y/z): " + " | ".join(chosen))
     return out + r.fit_start_lines()
+
+
+def _sigmas(sigma) -> list[float]:
+    return [math.nan] * 3 if sigma is None else [float(x) for x in sigma]
 
 
 def _term_cell(term, scale: float, fmt: str) -> str:

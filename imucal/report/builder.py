@@ -157,9 +157,15 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
     d.plots(svgs)
     rows = [[f"{n} clipped mean"] + [f"{v * _UNITS[n][1]:.4f} {_UNITS[n][2]}"
                                      for v in result.sensors[n].clipped_mean] for n in ("gyro", "accel")]
-    rows += [[f"{n} trend per hour"] + [f"{v * _UNITS[n][1]:.4f} {_UNITS[n][2]}"
-                                        for v in result.sensors[n].trend_per_hour]
-             for n in ("gyro", "accel")]
+    from imucal.report.numbers import trend_cell
+
+    for n in ("gyro", "accel"):  # with the trend's 1σ (session 8 T8-13)
+        sd = result.sensors[n]
+        sig = [math.nan] * 3 if sd.trend_sigma_per_hour is None else sd.trend_sigma_per_hour
+        rows.append([f"{n} trend per hour"] + [f"{trend_cell(v, e, _UNITS[n][1], '%.4f')} "
+                                               f"{_UNITS[n][2]}"
+                                               for v, e in zip(sd.trend_per_hour, sig,
+                                                               strict=True)])
     d.table(["", "x", "y", "z"], rows)
     for w in result.warnings:
         d.text("warning: " + w, "note")
