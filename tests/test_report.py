@@ -428,3 +428,42 @@ def test_report_own_attitude_of_the_sample_flight_is_not_warned(tmp_path, method
     assert found is not None and found[0] < 2.5, found
     proc = run_here("report", flight, "--attitude", att, "-o", tmp_path / "r.csv")
     assert "vertical disagrees" not in proc.stderr, proc.stderr
+
+
+def test_report_calibrates_with_the_local_gravity_given(tmp_path, multi_session):
+    """Session 8 T8-17: report's calibration section always used the 45° default g
+    (9.80620 m/s²), 0.11 % off the calibration `imucal calibrate --gravity 9.81744` makes.
+    report --gravity/--latitude/--height: its summary's scale factors are calibrate's with the
+    same g, and the default's in g's ratio (a scale is inversely proportional to g); the HTML
+    names g and its source; a bad value is refused before the input is read."""
+    import csv
+
+    def scales(path):
+        rows = list(csv.DictReader(path.open()))
+        return np.array([float(r["value"]) for r in rows if r["name"] == "accel_scale"])
+
+    from imucal.algo.gravity import normal_gravity
+
+    got = {}
+    for args in ((), ("--gravity", "9.81744"), ("--latitude", "50.45", "--height", "120")):
+        summary = tmp_path / "s.csv"
+        run_here("report", multi_session, "-o", tmp_path / "r.html", "--summary", summary,
+                 *args, "--force")
+        got[args[:1]] = scales(summary)
+        assert len(got[args[:1]]) == 3
+    html = (tmp_path / "r.html").read_text()
+    assert "g: normal gravity at 50.45° latitude, 120 m" in html
+    g_lat = normal_gravity(50.45, 120.0)
+    g0 = normal_gravity(45.0, 0.0)
+    # the file's scale is the reading per true value: inversely proportional to g
+    assert np.allclose(got[()] / got[("--gravity",)], 9.81744 / g0, rtol=1e-6, atol=0)
+    assert np.allclose(got[()] / got[("--latitude",)], g_lat / g0, rtol=1e-6, atol=0)
+    cal = json.loads(run_here("calibrate", multi_session, "--gravity", "9.81744",
+                              "--json").stdout)
+    assert np.allclose(got[("--gravity",)], cal["accel"]["scale"], rtol=1e-9, atol=0)
+    proc = run_here("report", multi_session, "-o", tmp_path / "x.html", "--gravity", "981",
+                    check=False)
+    assert proc.returncode == 2 and "--gravity 981" in proc.stderr
+    proc = run_here("report", multi_session, "-o", tmp_path / "x.html", "--height", "100",
+                    check=False)
+    assert proc.returncode == 2 and "--height goes with --latitude" in proc.stderr

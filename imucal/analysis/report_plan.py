@@ -82,14 +82,17 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
             attitude: FuseResult | None = None, method: str | None = None,
             q_true: np.ndarray | None = None,
             progress: Callable[[str], None] | None = None,
-            table_only: bool = False) -> ReportContent:
+            table_only: bool = False,
+            calibration_settings: CalibrationSettings | None = None) -> ReportContent:
     """Run what the session supports: calibration when it holds still poses, drift and noise
     (and the temperature model when the temperature changed by ≥ 10 °C) when it is still,
     attitude (and a gain sweep against truth) when it moves. ``table_only``: only what the
     per-sample table shows (``report -o x.csv`` without ``--summary``): the samples and the
     attitude, and the calibration that decides whether the attitude is computed — not drift,
     the temperature model or the sweep, which only the HTML and the summary show (issue 19
-    item 1: a still hour's Allan deviation was most of the CSV's time and memory)."""
+    item 1: a still hour's Allan deviation was most of the CSV's time and memory).
+    ``calibration_settings``: the calibration tried (``report --gravity/--latitude``; default
+    imucal calibrate's)."""
     # drift (numba's Allan kernels) and the sweep imported where they run: ``report -o x.csv``
     # of a still recording loads neither numba nor scipy (issue 19 items 1 and 3)
     from imucal.analysis.fuse import fuse, inclination_rmse_deg, quasi_static
@@ -112,7 +115,7 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
                                                              still >= STILL_FRACTION):
         # (not for a still recording's table: it shows no attitude whatever the calibration)
         step("calibrating")
-        content.calibration, content.calibration_note = try_calibrate(raw)
+        content.calibration, content.calibration_note = try_calibrate(raw, calibration_settings)
     if still >= STILL_FRACTION and raw.n >= 1000 and not table_only:
         from imucal.analysis.drift import drift
 
@@ -191,7 +194,8 @@ def try_calibrate(data: ImuData, settings: CalibrationSettings | None = None,
         return None, str(exc)
 
 
-def try_calibrate_accel(data: ImuData) -> tuple[bool, str | None]:
+def try_calibrate_accel(data: ImuData, settings: CalibrationSettings | None = None
+                        ) -> tuple[bool, str | None]:
     """:func:`try_calibrate`'s accelerometer part alone
     (:func:`imucal.analysis.calibrate.accel_part_refusal`, ``data.gyro`` not read): (False,
     the reason) when the calibration is refused there, as :func:`try_calibrate` then refuses
@@ -200,7 +204,7 @@ def try_calibrate_accel(data: ImuData) -> tuple[bool, str | None]:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return accel_part_refusal(data, DEFAULT_CALIBRATION)
+        return accel_part_refusal(data, settings or DEFAULT_CALIBRATION)
 
 
 def try_tempcal(data: ImuData) -> TempcalResult | None:

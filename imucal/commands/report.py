@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.markup import escape
@@ -31,6 +31,9 @@ from imucal.commands.common import (
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits
 
+if TYPE_CHECKING:
+    from imucal.analysis.calibrate_settings import CalibrationSettings
+
 
 def report_cmd(
     session: InputPath,
@@ -50,6 +53,15 @@ def report_cmd(
     summary: Annotated[Path | None, typer.Option(
         "--summary", help="Also write the tables (calibration, noise, sweep) as CSV.",
         show_default=False)] = None,
+    gravity: Annotated[float | None, typer.Option(
+        help="Local gravity, m/s², for the report's calibration of a calibration capture (as "
+        "`imucal calibrate --gravity`).", show_default=False)] = None,
+    latitude: Annotated[float | None, typer.Option(
+        help="Latitude, deg, for the report's calibration (as `imucal calibrate --latitude`): "
+        "normal gravity there, and the Earth rate's vertical part removed from the gyro "
+        "bias.", show_default=False)] = None,
+    height: Annotated[float, typer.Option(help="Height above the ellipsoid, m (with "
+                                          "--latitude).")] = 0.0,
     accel_unit: AccelUnit = ACCEL_UNIT,
     gyro_unit: GyroUnit = GYRO_UNIT,
     accel_range: AccelRange = ACCEL_RANGE,
@@ -82,6 +94,17 @@ def report_cmd(
     suffix = output.suffix.lower()
     if suffix not in (".html", ".htm", ".csv"):
         raise ImucalError("-o must end in .html or .csv")
+    from dataclasses import replace as _replace
+
+    from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION
+
+    if height != 0.0 and latitude is None:
+        raise ImucalError("--height goes with --latitude (normal gravity at that latitude and "
+                          "height): give --latitude, or --gravity alone")
+    # validated before the input is read (session 8 T8-17: the report's calibration used
+    # the 45° default, 0.11 % off imu_tk's Xsens capture calibrated with its g = 9.81744)
+    cal_settings = _replace(DEFAULT_CALIBRATION, gravity_mps2=gravity, latitude_deg=latitude,
+                            height_m=height)
     if attitude is not None and method is not None:
         raise ImucalError("give --attitude or --method, not both")
     check_outputs({"-o": output, "--summary": summary},
@@ -90,7 +113,7 @@ def report_cmd(
     if suffix == ".csv" and summary is None and attitude is None and method is None and \
             reference is None and _table_of_counts(
                 session, output, calibration, imu, topic,
-                CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range)):
+                CsvUnits(accel_unit, gyro_unit, accel_range, gyro_range), cal_settings):
         return
     raw, decoded = load_input_and_session(session, accel_unit, gyro_unit, accel_range,
                                           gyro_range, imu=imu, topic=topic)  # decoded once
@@ -118,7 +141,8 @@ def report_cmd(
     release()  # and their heap pages
     content = analyse(raw, info=info, calibration=cal, attitude=att,
                       method=None if method is None else method.value,
-                      q_true=q_true, table_only=suffix == ".csv" and summary is None)
+                      q_true=q_true, table_only=suffix == ".csv" and summary is None,
+                      calibration_settings=cal_settings)
     if content.calibration_warning:
         from imucal.commands.common import warn
 
@@ -141,7 +165,8 @@ def report_cmd(
 
 
 def _table_of_counts(session: Path, output: Path, calibration: Path | None,
-                     imu: int | None, topic: str | None, units: CsvUnits) -> bool:
+                     imu: int | None, topic: str | None, units: CsvUnits,
+                     cal_settings: CalibrationSettings | None = None) -> bool:
     """``report -o x.csv`` of a session (its table: what analyse(table_only=True) decides —
     the samples, and the attitude of a recording that moves unless it calibrates) written a
     block at a time, never the recording's attitude or Euler arrays, nor (but for a recording
@@ -196,14 +221,14 @@ def _table_of_counts(session: Path, output: Path, calibration: Path | None,
         release()
         passed = False
         if tries_calibration(poses, still):
-            passed, note = try_calibrate_accel(probe)
+            passed, note = try_calibrate_accel(probe, cal_settings)
         if passed:  # the whole calibration decides: on the decoded arrays, which then give
             data = replace(probe, gyro=gyro_values(counts.raw, counts.config))  # the table's
             counts = replace(counts, raw=counts.raw[:0])  # rows (the counts let go)
         del probe
         release()
         if data is not None:
-            found, note = try_calibrate(data)
+            found, note = try_calibrate(data, cal_settings)
             moving = found is None
             del found
             release()

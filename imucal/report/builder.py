@@ -90,6 +90,9 @@ def calibration_sections(report: Report, result, prefix: str = "") -> None:
                    None if sig is None else math.degrees(sig[6 + i]), "%.3f") for i in range(3)]]
     c.heading(f"Accelerometer ({result.method}-position, g = {result.gravity:.5f} m/s²)")
     c.table(["parameter", "x", "y", "z"], rows)
+    c.text(f"g: {result.gravity_source}"  # session 8 T8-17: report takes them too
+           .replace("give --gravity or --latitude", "report --gravity or --latitude") + ".",
+           "note")
     if getattr(result, "model_reason", ""):
         c.text(f"Model: {result.model_reason}.", "note")
     c.text(f"|a| − g residual RMS: {result.residual_before * 1e3:.2f} mm/s² before, "
