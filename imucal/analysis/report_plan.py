@@ -44,6 +44,8 @@ class ReportContent:
     sweep: SweepResult | None = None
     tempcal: TempcalResult | None = None
     """The temperature model of a still recording through ≥ 10 °C (imucal.analysis.tempcal)."""
+    calibration_warning: str | None = None
+    """``--calibration`` probably another board's (imucal.analysis.board_check), else None."""
 
 
 STILL_FRACTION = 0.97
@@ -82,14 +84,17 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
             attitude: FuseResult | None = None, method: str | None = None,
             q_true: np.ndarray | None = None,
             progress: Callable[[str], None] | None = None,
-            table_only: bool = False) -> ReportContent:
+            table_only: bool = False,
+            calibration_settings: CalibrationSettings | None = None) -> ReportContent:
     """Run what the session supports: calibration when it holds still poses, drift and noise
     (and the temperature model when the temperature changed by ≥ 10 °C) when it is still,
     attitude (and a gain sweep against truth) when it moves. ``table_only``: only what the
     per-sample table shows (``report -o x.csv`` without ``--summary``): the samples and the
     attitude, and the calibration that decides whether the attitude is computed — not drift,
     the temperature model or the sweep, which only the HTML and the summary show (issue 19
-    item 1: a still hour's Allan deviation was most of the CSV's time and memory)."""
+    item 1: a still hour's Allan deviation was most of the CSV's time and memory).
+    ``calibration_settings``: the calibration tried (``report --gravity/--latitude``; default
+    imucal calibrate's)."""
     # drift (numba's Allan kernels) and the sweep imported where they run: ``report -o x.csv``
     # of a still recording loads neither numba nor scipy (issue 19 items 1 and 3)
     from imucal.analysis.fuse import fuse, inclination_rmse_deg, quasi_static
@@ -102,13 +107,17 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
 
     data = apply_calibration(raw, calibration) if calibration is not None else raw
     content = ReportContent(data=data, raw=raw, info=info, q_true=q_true)
+    if calibration is not None:  # as fuse, drift and preflight warn (session 8 T8-16)
+        from imucal.analysis.board_check import other_board_warning
+
+        content.calibration_warning = other_board_warning(raw, calibration)
     still = still_fraction(raw, float(quasi_static(raw, min_s=1.0).mean())
                            if raw.n > 10 else 0.0)
     if tries_calibration(bool(raw.poses), still) and not (table_only and
                                                              still >= STILL_FRACTION):
         # (not for a still recording's table: it shows no attitude whatever the calibration)
         step("calibrating")
-        content.calibration, content.calibration_note = try_calibrate(raw)
+        content.calibration, content.calibration_note = try_calibrate(raw, calibration_settings)
     if still >= STILL_FRACTION and raw.n < DRIFT_MIN_SAMPLES and not table_only:
         content.drift_note = (f"{raw.n:,} samples, under the {DRIFT_MIN_SAMPLES:,} the report "
                               "analyses drift and noise on; record longer")
@@ -203,7 +212,8 @@ def try_calibrate(data: ImuData, settings: CalibrationSettings | None = None,
         return None, str(exc)
 
 
-def try_calibrate_accel(data: ImuData) -> tuple[bool, str | None]:
+def try_calibrate_accel(data: ImuData, settings: CalibrationSettings | None = None
+                        ) -> tuple[bool, str | None]:
     """:func:`try_calibrate`'s accelerometer part alone
     (:func:`imucal.analysis.calibrate.accel_part_refusal`, ``data.gyro`` not read): (False,
     the reason) when the calibration is refused there, as :func:`try_calibrate` then refuses
@@ -212,7 +222,7 @@ def try_calibrate_accel(data: ImuData) -> tuple[bool, str | None]:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return accel_part_refusal(data, DEFAULT_CALIBRATION)
+        return accel_part_refusal(data, settings or DEFAULT_CALIBRATION)
 
 
 def try_tempcal(data: ImuData) -> TempcalResult | None:

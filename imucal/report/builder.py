@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from imucal.algo import quaternion as quat
+from imucal.io.calibration_file import CALIBRATION_APPLIED
 from imucal.mpu6050 import G0
 from imucal.report import plots
 from imucal.report.html_report import Report, Section
@@ -16,7 +17,8 @@ def _f(v, fmt="%.4g"):
     return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt % v
 
 
-def session_section(report: Report, data, info: dict | None = None, prefix: str = "") -> None:
+def session_section(report: Report, data, info: dict | None = None, prefix: str = "",
+                    calibration_warning: str | None = None) -> None:
     s = report.add(Section(f"{prefix}session", f"Session: {data.name}"))
     rows = [["samples", f"{data.n:,}"], ["duration", f"{data.duration_s:.2f} s"],
             ["rate", f"{data.rate_hz:.3f} Hz"], ["source", data.source],
@@ -35,7 +37,12 @@ def session_section(report: Report, data, info: dict | None = None, prefix: str 
             rows.append(["note", cfg.note])
     if info and info.get("truncated"):
         rows.append(["file", f"truncated: {info.get('truncation', '')}"])
+    if CALIBRATION_APPLIED in data.notes:
+        rows.append(["calibration", "applied (--calibration): the sections show the corrected "
+                     "samples"])
     s.table(["", "value"], rows)
+    if calibration_warning:
+        s.text("warning: " + calibration_warning, "note")
     if len(data.gaps):
         s.heading("Gaps")
         s.table(["at t, s", "sample", "samples lost"],
@@ -83,6 +90,9 @@ def calibration_sections(report: Report, result, prefix: str = "") -> None:
                    None if sig is None else math.degrees(sig[6 + i]), "%.3f") for i in range(3)]]
     c.heading(f"Accelerometer ({result.method}-position, g = {result.gravity:.5f} m/s²)")
     c.table(["parameter", "x", "y", "z"], rows)
+    c.text(f"g: {result.gravity_source}"  # session 8 T8-17: report takes them too
+           .replace("give --gravity or --latitude", "report --gravity or --latitude") + ".",
+           "note")
     if getattr(result, "model_reason", ""):
         c.text(f"Model: {result.model_reason}.", "note")
     c.text(f"|a| − g residual RMS: {result.residual_before * 1e3:.2f} mm/s² before, "
@@ -170,9 +180,15 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
     d.plots(svgs)
     rows = [[f"{n} clipped mean"] + [f"{v * _UNITS[n][1]:.4f} {_UNITS[n][2]}"
                                      for v in result.sensors[n].clipped_mean] for n in ("gyro", "accel")]
-    rows += [[f"{n} trend per hour"] + [f"{v * _UNITS[n][1]:.4f} {_UNITS[n][2]}"
-                                        for v in result.sensors[n].trend_per_hour]
-             for n in ("gyro", "accel")]
+    from imucal.report.numbers import trend_cell
+
+    for n in ("gyro", "accel"):  # with the trend's 1σ (session 8 T8-13)
+        sd = result.sensors[n]
+        sig = [math.nan] * 3 if sd.trend_sigma_per_hour is None else sd.trend_sigma_per_hour
+        rows.append([f"{n} trend per hour"] + [f"{trend_cell(v, e, _UNITS[n][1], '%.4f')} "
+                                               f"{_UNITS[n][2]}"
+                                               for v, e in zip(sd.trend_per_hour, sig,
+                                                               strict=True)])
     d.table(["", "x", "y", "z"], rows)
     for w in result.warnings:
         d.text("warning: " + w, "note")
