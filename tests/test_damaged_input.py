@@ -305,3 +305,52 @@ def test_demo_refuses_paths_it_would_damage(tmp_path):
     assert check_demo_folder(str(tmp_path / "new"), force=False) == tmp_path / "new"
     with pytest.raises(ImucalError, match="is empty"):
         check_demo_folder("  ", force=True)
+
+
+def test_demo_into_an_earlier_demos_folder_keeps_what_the_demo_did_not_write(tmp_path):
+    """Session 8, T8-9: the marker of an earlier demo let `imucal demo` replace, without
+    --force, an imported flight-log session the user had put at still.mcap and their own
+    summary.csv. Each file the demo would replace is now checked: a recording never (not even
+    with --force), a file imucal did not write only with --force; the demo's own simulations
+    and outputs still are."""
+    import hashlib
+
+    from conftest import SHARED_DATA
+
+    from imucal.commands.report import DEMO_MARKER, check_demo_files
+    from imucal.errors import ImucalError
+    from imucal.sim.simulator import SimSettings, simulate
+
+    folder = tmp_path / "imucal-demo"
+    folder.mkdir()
+    (folder / DEMO_MARKER).write_text("written by `imucal demo`\n")
+    still = folder / "still.mcap"
+    run_here("import", SHARED_DATA / "flight_logs" / "sample_log_small.ulg", "-o", still)
+    notes = folder / "summary.csv"
+    notes.write_text("my own notes, not imucal\n")
+    before = {p.name: hashlib.md5(p.read_bytes()).hexdigest() for p in (still, notes)}
+    for extra in ((), ("--force",)):
+        proc = run_here("demo", "-o", folder, *extra, check=False)
+        assert proc.returncode == 2
+        assert_one_line_error(proc, "still.mcap is a recording (source import:PX4 ULog)",
+                              "never writes over a recording", "another folder")
+        assert {p.name: hashlib.md5(p.read_bytes()).hexdigest()
+                for p in (still, notes)} == before
+        assert not (folder / "calibration.mcap").exists()  # refused before anything is written
+    # a simulation of another scenario is not the demo's still recording either
+    simulate(SimSettings(scenario="flight", seed=1, duration_s=2.0)).write(still)
+    with pytest.raises(ImucalError, match="still.mcap is a simulated flight session"):
+        check_demo_files(folder, force=True)
+    # the demo's own kind of session (any seed) is replaced; the notes only with --force
+    simulate(SimSettings(scenario="static", seed=3, duration_s=2.0)).write(still)
+    with pytest.raises(ImucalError, match=r"summary.csv already exists \(25 bytes\) and imucal "
+                       "did not write it.*--force"):
+        check_demo_files(folder, force=False)
+    check_demo_files(folder, force=True)
+    notes.write_text("source,table,name,axis,value,unit,note\n")  # a summary imucal wrote
+    check_demo_files(folder, force=False)
+    # a CSV of samples imucal did not write is a recording: never replaced
+    (folder / "flight_report.csv").write_text("t,ax,ay,az,gx,gy,gz\n0.01,0,0,9.8,0,0,0\n")
+    with pytest.raises(ImucalError, match="flight_report.csv is a CSV of IMU samples .* that "
+                       "imucal did not write"):
+        check_demo_files(folder, force=True)

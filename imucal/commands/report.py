@@ -244,6 +244,52 @@ def check_demo_folder(output: str, force: bool) -> Path:
     return path
 
 
+DEMO_SESSIONS = {"calibration": "multi-position", "warm-up": "warm-up", "still": "static",
+                 "flight": "flight"}
+"""The demo's sessions (file stem → the simulator scenario it writes there)."""
+DEMO_FILES = ("cal.json", "imu.yaml", "report.html", "flight_report.csv", "summary.csv")
+"""The demo's other outputs (flight_report.csv is a CSV of samples, as `report -o` writes)."""
+
+
+def check_demo_files(output: Path, force: bool) -> None:
+    """Refuse, before anything is simulated, to replace a file in ``output`` that the demo did
+    not write, even in an earlier demo's folder (the marker licenses the demo's own files, not
+    the ones a user has put there since; session 8, T8-9): a session of the demo's name that is
+    not a simulation of the demo's scenario (an import, a capture, another scenario) or any
+    other recording is refused even with ``force`` (imucal never writes over a recording); any
+    other file is replaced only when imucal wrote it (a calibration file, a Kalibr file, a
+    report, a summary or sample CSV of its own), or with ``force``."""
+    from imucal.io.output import SAMPLES_CSV, check_replaceable, recording_kind
+    from imucal.session.reader import read_session
+
+    fix = f"move it out of {output} or give the demo another folder"
+    for stem, scenario in DEMO_SESSIONS.items():
+        path = output / f"{stem}.mcap"
+        if not path.is_file():
+            continue
+        kind = recording_kind(path)
+        if kind != "an MCAP session":
+            check_replaceable("-o", path, None, force, fix)  # a flight log, a CSV, notes
+            continue
+        try:
+            session = read_session(path, warn=False)
+            source = session.config.source
+            found = (session.truth_params or {}).get("scenario")
+        except ImucalError:
+            source, found = None, None
+        if source == "sim" and found == scenario:
+            continue  # an earlier demo's simulation (the demo makes it again)
+        what = (f"a simulated {found} session" if source == "sim" else
+                "an MCAP file imucal cannot read as a session" if source is None else
+                f"a recording (source {source})")
+        raise ImucalError(f"-o {output}: {path.name} is {what}, not the demo's simulated "
+                          f"{scenario} session: imucal never writes over a recording; {fix} "
+                          "(nothing was written)")
+    for name in DEMO_FILES:
+        check_replaceable("-o", output / name, SAMPLES_CSV if name.endswith(".csv") and
+                          name != "summary.csv" else None, force, fix)
+
+
 def demo_cmd(
     output_dir: Annotated[str, typer.Option("-o", "--output", help="Folder for the sessions and "
                                         "reports (new or empty, or an earlier demo's).")
@@ -251,7 +297,7 @@ def demo_cmd(
     seed: Annotated[int, typer.Option(help="Simulator seed.")] = 1,
     force: Annotated[bool, typer.Option(
         "--force", help="Write into a folder that holds other files (files named as the "
-        "demo's are replaced).")] = False,
+        "demo's are replaced; a recording never).")] = False,
 ) -> None:
     """Run the whole job with no hardware: simulate a multi-position calibration capture, a
     warm-up, a still recording and a flight; calibrate, fit bias against temperature,
@@ -286,6 +332,7 @@ def demo_cmd(
 
     SimSettings(seed=seed)  # a bad seed refused before the folder is made
     output = check_demo_folder(output_dir, force)
+    check_demo_files(output, force)
     t0 = time.perf_counter()
     try:
         output.mkdir(exist_ok=True)
@@ -293,7 +340,7 @@ def demo_cmd(
                                           "the files in this folder\n")
     except OSError as exc:
         raise ImucalError(describe_os_error(exc, output)) from None
-    paths = {k: output / f"{k}.mcap" for k in ("calibration", "warm-up", "still", "flight")}
+    paths = {k: output / f"{k}.mcap" for k in DEMO_SESSIONS}
     steps = ["simulate calibration capture", "simulate warm-up", "simulate still recording",
              "simulate flight", "calibrate", "temperature model", "drift and noise",
              "fuse (complementary 0.95, smoother)", "gain sweep",

@@ -302,32 +302,41 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
                     f"{name} {out} and {other_name} {other} are the same file; give them "
                     "different names (nothing was written)")
     for name, out in [] if sessions else outs:
-        kind = recording_kind(out) if out.is_file() else None
-        if kind is not None:
-            raise ImucalError(f"{name} {out} is {kind}, a recording: imucal never writes over "
-                              "one; choose another output name (nothing was written)")
-        table = csv_table_kind(out) if out.is_file() else None
-        if table is None:
-            _refuse_foreign(name, out, force)
-            continue
-        what, ours = table
-        if not ours:
-            raise ImucalError(
-                f"{name} {out} is {_CSV_KIND_WORDS[what]} that imucal did not write, a "
-                "recording: imucal never writes over one; choose another output name (nothing "
-                "was written)")
-        writes_kind = (writes or {}).get(name)
-        if writes_kind != what:
-            written = ("another kind of file" if writes_kind is None else
-                     _CSV_KIND_WORDS[writes_kind].split(" (")[0])
-            raise ImucalError(
-                f"{name} {out} is {_CSV_KIND_WORDS[what]}, and {name} writes {written}: choose "
-                "another output name (nothing was written)")
+        check_replaceable(name, out, (writes or {}).get(name), force)
     if folders:
         check_output_folders(outputs)
 
 
-def _refuse_foreign(name: str, out: Path, force: bool) -> None:
+def check_replaceable(name: str, out: Path, writes_kind: str | None, force: bool,
+                      fix: str | None = None) -> None:
+    """Refuse to replace the existing file ``out`` (output ``name``) when it is a recording (a
+    session, a flight log, a CSV of samples or attitudes imucal did not write), a CSV of
+    another kind than ``writes_kind`` (:data:`SAMPLES_CSV` / :data:`ATTITUDE_CSV` / None), or —
+    unless ``force`` — any other non-empty file imucal did not write. ``fix`` is the refusal's
+    advice (``check_outputs``' options: another name; the demo: another folder)."""
+    other = fix or "choose another output name"
+    kind = recording_kind(out) if out.is_file() else None
+    if kind is not None:
+        raise ImucalError(f"{name} {out} is {kind}, a recording: imucal never writes over "
+                          f"one; {other} (nothing was written)")
+    table = csv_table_kind(out) if out.is_file() else None
+    if table is None:
+        _refuse_foreign(name, out, force, fix or "choose another name")
+        return
+    what, ours = table
+    if not ours:
+        raise ImucalError(
+            f"{name} {out} is {_CSV_KIND_WORDS[what]} that imucal did not write, a "
+            f"recording: imucal never writes over one; {other} (nothing was written)")
+    if writes_kind != what:
+        written = ("another kind of file" if writes_kind is None else
+                   _CSV_KIND_WORDS[writes_kind].split(" (")[0])
+        raise ImucalError(
+            f"{name} {out} is {_CSV_KIND_WORDS[what]}, and {name} writes {written}: {other} "
+            "(nothing was written)")
+
+
+def _refuse_foreign(name: str, out: Path, force: bool, fix: str) -> None:
     """Refuse to replace a non-empty regular file imucal did not write, unless ``force``."""
     if force or not out.is_file() or is_own_stdout(out):
         return
@@ -338,8 +347,7 @@ def _refuse_foreign(name: str, out: Path, force: bool) -> None:
     if size == 0 or imucal_wrote(out):  # an empty file holds nothing to lose
         return
     raise ImucalError(f"{name} {out} already exists ({size:,} bytes) and imucal did not write "
-                      "it; choose another name, or add --force to replace it (nothing was "
-                      "written)")
+                      f"it; {fix}, or add --force to replace it (nothing was written)")
 
 
 CALIBRATION_SUFFIXES = (".json",)
