@@ -338,15 +338,25 @@ class PoseSource:
         self.n = 0
         self.rng = np.random.default_rng(0)
 
+        self.bumps = []
+        """(first sample, samples, up): the sensor knocked to ``up`` for a moment."""
+
     def place(self, up):
         self.up = np.asarray(up, float) / np.linalg.norm(up)
+
+    def bump(self, after, n, up):
+        """Knock the sensor to ``up`` for ``n`` samples, ``after`` samples from now."""
+        self.bumps.append((self.n + after, n, np.asarray(up, float) / np.linalg.norm(up)))
 
     def read(self, timeout=0.1):
         from imucal.device.sources import Chunk
 
         k = 50
         raw = np.zeros((k, 7), np.int16)
-        raw[:, 0:3] = np.rint(self.up * 16384 + self.rng.normal(0, 20, (k, 3)))
+        ups = np.tile(self.up, (k, 1))
+        for first, n, up in self.bumps:
+            ups[max(0, first - self.n):max(0, first + n - self.n)] = up
+        raw[:, 0:3] = np.rint(ups * 16384 + self.rng.normal(0, 20, (k, 3)))
         raw[:, 4:7] = np.rint(self.rng.normal(0, 3, (k, 3)))
         c = np.arange(self.n, self.n + k, dtype=np.uint32)
         self.n += k
@@ -384,6 +394,66 @@ def test_guided_six_position(tmp_path):
     from imucal.io.imu_data import from_session
 
     assert calibrate(from_session(s)).method == "six"
+
+
+def test_guided_pose_is_checked_over_its_whole_span(tmp_path):
+    """Session 8, T8-11: the guide checked only a pose's last second (``Recorder.last`` keeps
+    one second) but annotated the whole span. A knock 250 samples into the z-down hold (50
+    samples tilted 30°, 1.3 s before the pose's end at 200 Hz) was annotated as still; now the
+    hold starts again after it and the pose holds none of it."""
+    src = PoseSource()
+    said = []
+    script = {"z up": (0, 0, 1), "z down": (0, 0, -1), "x up": (1, 0, 0), "x down": (-1, 0, 0),
+              "y up": (0, 1, 0), "y down": (0, -1, 0)}
+
+    def say(msg):
+        said.append(msg)
+        for label, up in script.items():
+            if f"with its {label}" in msg:
+                src.place(up)
+                if label == "z down" and not src.bumps:
+                    src.bump(250, 50, (0.5, 0, -np.sqrt(0.75)))
+
+    path = tmp_path / "six.mcap"
+    stats = cap.guided(src, path, "six-position", 6, 400, say)
+    assert stats.ended_by == "done" and stats.poses == 6
+    first, n, _ = src.bumps[0]
+    s = read_session(path)
+    for p in s.poses:
+        assert p.stop_counter - p.start_counter + 1 == 400  # exactly the samples checked
+        assert p.stop_counter < first or p.start_counter >= first + n, (p, first)
+        a, b = s.pose_rows(p)
+        acc = s.raw[a:b, 0:3] * s.config.accel_scale
+        assert np.linalg.norm(acc.std(axis=0)) < 0.03  # the noise (20 counts, 0.012 m/s²/axis)
+    assert sum("moved during the pose" in m for m in said) == 1
+
+
+def test_guided_capture_of_the_simulator_annotates_its_still_poses(tmp_path):
+    """Session 8, T8-11: `capture --source sim --scenario six-position --guided six-position`
+    annotated five of six poses over the turn to the next (accelerometer σ 6.8–9.9 m/s²) and
+    calibrate failed on it. Each annotated pose now lies inside the simulator's own still hold
+    of that label (its truth), and calibrate recovers the simulated accelerometer bias."""
+    from imucal.analysis.calibrate import calibrate
+    from imucal.device.sources import SimSource
+    from imucal.io.imu_data import from_session
+    from imucal.sim.simulator import SimSettings
+
+    spp = 1000
+    settings = SimSettings(scenario="six-position", rate_hz=100.0, **cap.sim_guided_poses(
+        "six-position", "six-position", 6, spp, 100.0))
+    src = SimSource(settings, speed=400.0)
+    truth = {p.label: p for p in src.poses}
+    bias = np.array(src.sim.errors.to_dict()["accel_bias"])
+    path = tmp_path / "guided.mcap"
+    stats = cap.guided(src, path, "six-position", 6, spp, say=lambda msg: None)
+    assert stats.ended_by == "done"
+    s = read_session(path)
+    assert [p.label for p in s.poses] == [label for label, _ in cap.SIX]
+    for p in s.poses:
+        t = truth[p.label]
+        assert t.start_counter <= p.start_counter and p.stop_counter <= t.stop_counter, (p, t)
+    result = calibrate(from_session(s))
+    assert np.abs(result.accel_bias - bias).max() < 0.02  # m/s², 2 mg
 
 
 def test_guided_multi_position_warns_on_repeats(tmp_path):

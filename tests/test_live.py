@@ -477,9 +477,14 @@ def test_guided_capture_live_shows_the_pose_progress_and_records_what_the_simula
     assert [p.label for p in s.poses] == ["pose 1", "pose 2", "pose 3"]
     assert all(p.stop_counter - p.start_counter + 1 >= 200 for p in s.poses)
     cfg = s.config
+    from imucal.device.capture import sim_guided_poses
+
+    # the simulator follows the guide: its 3 poses, each held 200 samples + 3 s
     sim = simulate(SimSettings(scenario="multi-position", rate_hz=cfg.rate_hz,
                                accel_range_g=cfg.accel_range_g,
-                               gyro_range_dps=cfg.gyro_range_dps, dlpf_cfg=cfg.dlpf_cfg))
+                               gyro_range_dps=cfg.gyro_range_dps, dlpf_cfg=cfg.dlpf_cfg,
+                               **sim_guided_poses("multi-position", "multi-position", 3, 200,
+                                                  cfg.rate_hz)))
     blocks, n = [], 0
     for b in sim.blocks():
         blocks.append(b)

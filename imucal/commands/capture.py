@@ -125,9 +125,12 @@ def capture_cmd(
         # capture's --duration still ends the recording
         sim_duration = duration + 5 if duration and scenario_name not in POSE_SCENARIOS \
             else None
+        follow = cap.sim_guided_poses(scenario_name, guided_name, poses, samples_per_pose, rate)
         sim_settings = SimSettings(scenario=scenario_name, rate_hz=rate,
                                    accel_range_g=accel_range, gyro_range_dps=gyro_range,
-                                   dlpf_cfg=dlpf, duration_s=sim_duration)
+                                   dlpf_cfg=dlpf, duration_s=sim_duration,
+                                   poses=follow.get("poses"),
+                                   samples_per_pose=follow.get("samples_per_pose"))
     else:
         mpu6050.check_sample_rate(rate, None if fmt_name == "text" else dlpf)
     _refuse_inapplicable(ctx, cap, source_name, fmt_name, guided_name)

@@ -106,17 +106,19 @@ class Recorder:
         """The last :data:`SEEN_SAMPLES` samples' (counter, device time): a frame the link
         repeats is one of these; a restarted device's is not."""
 
-    def add(self, ch: Chunk) -> None:
+    def add(self, ch: Chunk) -> Chunk | None:
+        """Record a chunk; returns the samples written (a frame the link duplicated dropped),
+        None when none were."""
         n = len(ch.raw)
         if ch.events:
             self.stats.events.extend(ch.events)
             self.stats.overflows += sum("overflow" in e.lower() for e in ch.events)
         if n == 0:
-            return
+            return None
         ch, restarts = self._forward_only(ch)
         n = len(ch.raw)
         if n == 0:
-            return
+            return None
         c = ch.counter.astype(np.int64)
         steps = np.diff(c, prepend=c[0] if self.last_counter is None else self.last_counter)
         steps %= 1 << 32
@@ -154,6 +156,7 @@ class Recorder:
         self.stats.elapsed_s = now - self.t0
         if self.observer is not None:
             self.observer(ch, self.stats)
+        return ch
 
     def _forward_only(self, ch: Chunk) -> tuple[Chunk, list[int]]:
         """Drop samples whose counter does not move forward (a frame the link duplicated),
@@ -313,23 +316,116 @@ SIX = [("z up", (0, 0, 1)), ("z down", (0, 0, -1)), ("x up", (1, 0, 0)), ("x dow
        ("y up", (0, 1, 0)), ("y down", (0, -1, 0))]
 
 
+SIM_HOLD_MARGIN_S = 3.0
+"""How much longer than the guide's pose the simulated sensor holds each pose (as a person
+holds on a little past what was asked): the guide first sees a second still after a turn."""
+
+
+def sim_guided_poses(scenario: str, guided: str | None, poses: int, samples_per_pose: int,
+                     rate_hz: float) -> dict[str, int]:
+    """``capture --source sim --guided six-position|multi-position``: the simulator's pose
+    settings that follow the guide — its poses, each held ``samples_per_pose`` plus
+    :data:`SIM_HOLD_MARGIN_S` (the simulator's own holds are its ``samples_per_pose`` + 0.4 s,
+    shorter than the guide's wait for stillness and its pose together). {} for any other
+    capture, or a scenario that is not the guide's."""
+    if guided not in ("six-position", "multi-position") or scenario != guided:
+        return {}
+    out = {"samples_per_pose": samples_per_pose + int(np.ceil(SIM_HOLD_MARGIN_S * rate_hz))}
+    if guided == "multi-position":
+        out["poses"] = poses
+    return out
+
+
+POSE_MOVED_ACCEL_MPS2 = 0.35
+POSE_MOVED_GYRO_DPS = 3.0
+"""A pose's whole span is refused as moved when ‖σ‖ of its accelerometer or gyro exceeds these
+(besides every second of it being still, :func:`still`)."""
+
+
+class PoseHold:
+    """The samples since the sensor was last seen moving, for one guided pose (session 8,
+    T8-11: the whole span a pose annotates is checked, not its last second).
+
+    Windows of ``window`` samples (one second) ending every quarter window are judged by
+    :func:`still`; one that is not restarts the hold after its last sample. Only samples up to
+    the last judged window's end count as held, so every sample of the hold lies in windows
+    judged still. The samples before the hold that the next windows reach back to are kept.
+    Judging stops once ``target`` samples are held: the samples after them are the next
+    pose's (:meth:`rest`; a source may return many seconds at once)."""
+
+    def __init__(self, config, window: int, target: int):
+        self.config = config
+        self.window = window
+        self.target = target
+        self.stride = max(1, window // 4)
+        self.raw = np.zeros((0, 7), np.int16)
+        self.counter = np.zeros(0, np.int64)
+        self.start = 0
+        """Row of :attr:`raw` where the hold begins."""
+        self.judged = 0
+        """Row at which the last judged window ended (0: none yet)."""
+        self.broken: np.ndarray | None = None
+        """Set by :meth:`add` when motion broke a hold of at least one window: that hold's
+        mean specific force, m/s² (what the pose was, for the caller to judge)."""
+
+    def __len__(self) -> int:
+        return max(0, self.judged - self.start)
+
+    def restart(self) -> None:
+        """Begin again with nothing kept (the device restarted: its counter began again)."""
+        self.raw, self.counter = self.raw[:0], self.counter[:0]
+        self.start = self.judged = 0
+
+    def add(self, raw: np.ndarray, counter: np.ndarray) -> None:
+        self.broken = None
+        self.raw = np.concatenate([self.raw, raw])
+        self.counter = np.concatenate([self.counter, counter.astype(np.int64)])
+        w, n = self.window, len(self.raw)
+        e = max(self.judged + self.stride, w)
+        while e <= n and len(self) < self.target:
+            if not still(self.raw[e - w:e], self.config):
+                if self.judged - self.start >= w:
+                    self.broken = self.raw[self.start:self.judged, 0:3].mean(axis=0) * \
+                        self.config.accel_scale
+                self.start = e
+            self.judged = e
+            e += self.stride
+        cut = max(0, min(self.start, self.judged + self.stride - w))
+        if cut:
+            self.raw, self.counter = self.raw[cut:], self.counter[cut:]
+            self.start -= cut
+            self.judged -= cut
+
+    def take(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The hold's first ``n`` samples and their counters."""
+        return self.raw[self.start:self.start + n], self.counter[self.start:self.start + n]
+
+    def rest(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The samples after the hold's first ``n`` (recorded already: the next pose's)."""
+        return self.raw[self.start + n:], self.counter[self.start + n:]
+
+
 def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
            say: Callable[[str], None], stop: Callable[[], bool] = lambda: False,
            still_timeout_s: float = 120.0, repeat_deg: float = 20.0,
            ros_imu: bool = False,
            observer: Callable[[Chunk, CaptureStats], None] | None = None) -> CaptureStats:
-    """Guided pose capture: tell the user how to place the sensor, wait until it is still,
-    record ``samples_per_pose`` samples, check it stayed still and is a new orientation, and
-    annotate the pose. ``say`` shows instructions (the console, or a test script)."""
+    """Guided pose capture: tell the user how to place the sensor, wait until it has held
+    still for ``samples_per_pose`` samples (every second of them still, :class:`PoseHold`),
+    check that whole span (its spread, and that it is the pose asked for and a new
+    orientation), and annotate exactly those samples. ``say`` shows instructions (the
+    console, or a test script). Ends ("timeout waiting for stillness") when no second was
+    still for ``still_timeout_s``."""
     from imucal.algo.six_position import orientation_of
 
     rec = Recorder(path, source.config, ros_imu=ros_imu, observer=observer)
     plan = SIX if mode == "six-position" else [(f"pose {i + 1}", None) for i in range(poses)]
     ups: list[np.ndarray] = []
     k = 0
+    carry: tuple[np.ndarray, np.ndarray] | None = None
     try:
         say("Hold still for the initial still period.")
-        _collect(source, rec, int(5 * source.config.rate_hz), stop)
+        carry = _collect(source, rec, int(5 * source.config.rate_hz), stop)
         while k < len(plan):
             label, expect = plan[k]
             if expect is not None:
@@ -339,21 +435,30 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
             else:
                 say(f"Pose {k + 1}/{len(plan)}: turn the sensor to a new orientation, different "
                     "from the last ones, and keep it still.")
-            if not _wait_still(source, rec, still_timeout_s, stop):
-                rec.stats.ended_by = "stopped" if stop() else "timeout waiting for stillness"
+            hold = PoseHold(rec.config, rec.window, samples_per_pose)
+            if carry is not None:  # recorded after the last pose's span (a big chunk's rest)
+                hold.add(*carry)
+                carry = None
+            def broke(mean: np.ndarray, label=label, expect=expect) -> None:
+                # motion after a second still in the pose asked for (not on the way to it)
+                up = mean / max(float(np.linalg.norm(mean)), 1e-9)
+                if (orientation_of(mean) == label if expect is not None else
+                        all(np.degrees(np.arccos(np.clip(u @ up, -1, 1))) >= repeat_deg
+                            for u in ups)):
+                    say("The sensor moved during the pose: hold it still; the pose's "
+                        f"{samples_per_pose} samples start again.")
+
+            outcome = _hold_pose(source, rec, hold, samples_per_pose, still_timeout_s, stop,
+                                 broke)
+            if outcome != "held":
+                rec.stats.ended_by = outcome
                 break
-            start = rec.last_counter + 1 if rec.last_counter is not None else 0
-            got = _collect(source, rec, samples_per_pose, stop)
-            stop_counter = rec.last_counter
-            if got < samples_per_pose:
-                rec.stats.ended_by = "stopped"
-                break
-            assert stop_counter is not None  # the still period and the pose were recorded
-            block = rec.last(samples_per_pose)
+            block, counters = hold.take(samples_per_pose)
+            carry = hold.rest(samples_per_pose)
             a = block[:, 0:3] * rec.config.accel_scale
             g = block[:, 4:7] * rec.config.gyro_scale
-            if np.linalg.norm(a.std(axis=0)) > 0.35 or np.linalg.norm(g.std(axis=0)) > \
-                    np.radians(3.0):
+            if np.linalg.norm(a.std(axis=0)) > POSE_MOVED_ACCEL_MPS2 or \
+                    np.linalg.norm(g.std(axis=0)) > np.radians(POSE_MOVED_GYRO_DPS):
                 say("The sensor moved during the pose: hold it still; repeating this pose.")
                 continue
             up = a.mean(axis=0) / np.linalg.norm(a.mean(axis=0))
@@ -367,7 +472,7 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
                 say(f"This orientation repeats pose {close[0] + 1} (within {repeat_deg:g}°): "
                     "choose a different one; repeating this pose.")
                 continue
-            rec.pose(Pose(k, int(start), int(stop_counter), label,
+            rec.pose(Pose(k, int(counters[0]), int(counters[-1]), label,
                           list(expect) if expect is not None else None))
             ups.append(up)
             say(f"Pose {k + 1} recorded.")
@@ -384,25 +489,45 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
     return rec.stats
 
 
-def _collect(source, rec: Recorder, n: int, stop) -> int:
+def _hold_pose(source, rec: Recorder, hold: PoseHold, n: int, timeout_s: float, stop,
+               broke: Callable[[np.ndarray], None]) -> str:
+    """Record until ``hold`` holds ``n`` still samples ("held"), ``stop()`` ("stopped") or no
+    second was still for ``timeout_s``. ``broke`` is told each hold that motion broke (its
+    mean specific force): the sensor turned on its way to the pose, or moved in it."""
+    last_still = time.monotonic()
+    while len(hold) < n:
+        if stop():
+            return "stopped"
+        restarts = rec.stats.restarts
+        ch = source.read(0.1)
+        written = rec.add(ch) if ch is not None else None
+        if written is not None:
+            if rec.stats.restarts != restarts:
+                hold.restart()  # a new run's counters: the pose begins in it
+            hold.add(written.raw, written.counter)
+            if hold.broken is not None:
+                broke(hold.broken)
+        now = time.monotonic()
+        if len(hold) >= hold.window:
+            last_still = now
+        elif now - last_still > timeout_s:
+            return "timeout waiting for stillness"
+    return "held"
+
+
+def _collect(source, rec: Recorder, n: int, stop) -> tuple[np.ndarray, np.ndarray] | None:
+    """Record ``n`` samples (or until ``stop()``); returns the samples (and counters) recorded
+    past the ``n``th, None when there were none."""
     got = 0
     while got < n and not stop():
         ch = source.read(0.1)
-        if ch is not None:
-            rec.add(ch)
-            got += len(ch.raw)
-    return got
-
-
-def _wait_still(source, rec: Recorder, timeout: float, stop) -> bool:
-    t0 = time.monotonic()
-    # let a new second of data arrive before judging
-    _collect(source, rec, rec.window, stop)
-    while time.monotonic() - t0 < timeout and not stop():
-        if rec.is_still():
-            return True
-        _collect(source, rec, max(1, rec.window // 4), stop)
-    return rec.is_still()
+        written = rec.add(ch) if ch is not None else None
+        if written is not None:
+            got += len(written.raw)
+            if got > n:
+                k = got - n
+                return written.raw[-k:], written.counter[-k:]
+    return None
 
 
 @dataclass(frozen=True)
