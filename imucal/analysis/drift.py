@@ -486,9 +486,11 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
         t_w, est, temp_w = _series(data, x, clip)
         if len(est) == 0:
             longest = max((sl.stop - sl.start for sl in data.segments()), default=0)
+            pieces = len(data.segments())
             raise ImucalError(f"no gap-free stretch holds a whole window of {clip.window:,} "
-                              f"samples: the longest holds {longest:,}; give --window "
-                              f"{max(2, longest):,} or less")
+                              f"samples ({data.n:,} samples in {pieces:,} gap-free stretches, "
+                              f"{len(data.gaps):,} gaps): the longest holds {longest:,}; give "
+                              f"--window {max(2, longest):,} or less, or record without gaps")
         hours = t_w / 3600.0
         trend, _ = _linfit(hours, est) if len(est) > 2 else (np.zeros(3), None)
         tslope = tr2 = None

@@ -170,7 +170,8 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
         check_latitude(latitude_deg)
     if data.n < 3 or data.duration_s < MIN_SECONDS:
         raise ImucalError(f"preflight calibration needs at least {MIN_SECONDS:g} s of the system "
-                          f"standing still; this session has {data.duration_s:.1f} s")
+                          f"standing still; this session has {data.duration_s:.1f} s: record "
+                          f"{MIN_SECONDS:g} s or more with the vehicle still before take-off")
     # still, allowing motor vibration: the rest test on 50 ms averages
     from scipy.ndimage import uniform_filter1d
 

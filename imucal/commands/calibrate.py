@@ -37,6 +37,7 @@ from imucal.commands.common import (
     OutputForce,
     console,
     load_input,
+    naming_input,
     print_json,
     warn,
     with_load_warnings,
@@ -180,12 +181,8 @@ def calibrate_cmd(
     )
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range,
                       imu=imu, topic=topic, truth=False)
-    try:
+    with naming_input(data):  # every error names the input (docs/conventions.md §3)
         result = calibrate(data, settings)
-    except ImucalError as exc:  # every error names the input (docs/conventions.md §3)
-        if data.shown and not str(exc).startswith(data.shown):
-            raise ImucalError(f"{data.shown}: {exc}") from None
-        raise
     obj = result.to_json()
     from imucal.logs.common import calibration_in_frd, is_frd_log
 

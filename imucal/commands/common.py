@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -167,6 +169,20 @@ def load_input_and_session(path: Path, accel_unit: str = ACCEL_UNIT, gyro_unit: 
 
         return apply_calibration(data, cal), session
     return data, session
+
+
+@contextlib.contextmanager
+def naming_input(data: ImuData) -> Iterator[None]:
+    """Within: a refusal of the analysis that does not name the input yet gets it first (every
+    error names the input it is about, docs/conventions.md §3)."""
+    from imucal.errors import ImucalError
+
+    try:
+        yield
+    except ImucalError as exc:
+        if data.shown and not str(exc).startswith(data.shown):
+            raise ImucalError(f"{data.shown}: {exc}") from None
+        raise
 
 
 def with_load_warnings(obj: dict, data: ImuData | None) -> dict:

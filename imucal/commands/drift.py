@@ -30,6 +30,7 @@ from imucal.commands.common import (
     console,
     duration_text,
     load_input,
+    naming_input,
     print_json,
     warn,
     with_load_warnings,
@@ -87,7 +88,8 @@ def drift_cmd(
                              bandwidth_hz=bandwidth_hz, dlpf_cfg=dlpf)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic, truth=False)
-    result = drift(data, settings)
+    with naming_input(data):
+        result = drift(data, settings)
     for w in result.warnings:
         warn(w)
     obj = result.to_json()

@@ -8,7 +8,14 @@ from pathlib import Path
 import numpy as np
 from rich.markup import escape
 
-from imucal.commands.common import console, load_input, print_json, warn, with_load_warnings
+from imucal.commands.common import (
+    console,
+    load_input,
+    naming_input,
+    print_json,
+    warn,
+    with_load_warnings,
+)
 
 
 def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
@@ -21,7 +28,8 @@ def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
     base = read_calibration(calibration) if calibration is not None else None
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic, truth=False)  # never compared against truth
-    res = preflight_calibration(data, base=base, latitude_deg=latitude)
+    with naming_input(data):
+        res = preflight_calibration(data, base=base, latitude_deg=latitude)
     obj = res.to_json()
     if output is not None:
         with atomic_output(output) as tmp:
