@@ -558,3 +558,23 @@ def test_a_text_sketchs_sample_number_garbled_ahead_is_one_bad_line(tmp_path, ju
     kept = [q for q in seqs if q not in lost and q != 200]
     assert s.counter.tolist() == kept  # the garbled line alone refused, every later one kept
     assert s.dropped == 31 and src.bad_lines == 1 and not s.restarts
+
+
+@pytest.mark.parametrize("first", [32_500, -400])
+def test_a_text_sketchs_16_bit_sample_number_wraps_and_counts_on(tmp_path, first):
+    # an Arduino sketch numbering its lines with an `int` (16 bits on an AVR) runs 32767 →
+    # −32768 after 5.5 min at 100 Hz, and −1 → 0 later: the source took the first for a restart
+    # and the negative numbers crashed the capture (OverflowError); both wraps count on
+    rng = np.random.default_rng(5)
+    n = 1000
+    raw = rng.integers(-300, 300, (n, 6))
+    raw[:, 2] += 16384
+    seqs = (np.arange(n) + first + 32768) % 65536 - 32768
+    lines = [f"{q}\t" + "\t".join(str(int(v)) for v in r) + "\r\n"
+             for q, r in zip(seqs.tolist(), raw, strict=True)]
+    path = tmp_path / "wrap.mcap"
+    src, rec = _record_text(lines, path)
+    s = read_session(path, warn=False)
+    assert s.samples == n and s.dropped == 0 and not s.restarts and src.bad_lines == 0
+    assert np.array_equal(np.diff(s.counter.astype(np.int64)), np.ones(n - 1))
+    assert np.array_equal(s.raw[:, [0, 1, 2, 4, 5, 6]], raw)

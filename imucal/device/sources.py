@@ -250,6 +250,7 @@ class SerialTextSource:
         """The last line, waiting for the next one to judge it against both neighbours."""
         self._prev: tuple[int, ...] | None = None
         self._last_seq: int | None = None
+        self._wrapped16 = False  # the sample numbers wrapped at 16 bits (_unwrapped)
         self._restart: tuple[int, tuple[int, ...], tuple[int, int]] | None = None
         self._jump: tuple[int, tuple[int, ...], tuple[int, int]] | None = None
         """A line whose sample number jumps ahead, judged by the next line: lost lines when
@@ -372,7 +373,10 @@ class SerialTextSource:
             self.bad_lines += 1
             return []
         if self.sequence:
-            seq, v = v[0], v[1:]
+            seq, v = self._unwrapped(v[0]), v[1:]
+            if seq < 0:  # below a 16-bit int's range: not a sample number
+                self.bad_lines += 1
+                return []
             kept: list[tuple[int, tuple[int, ...], tuple[int, int]]] = []
             jump, self._jump = self._jump, None
             if jump is not None:
@@ -384,6 +388,24 @@ class SerialTextSource:
                     kept = self._accept(*jump)
             return kept + self._judge_sequence(seq, v, stamp)
         return self._accept(index, v, stamp)
+
+    def _unwrapped(self, first: int) -> int:
+        """A line's sample number, unwrapped: a sketch's ``int`` counter (16 bits on an AVR)
+        runs 32767 → −32768 → … → −1 → 0 and an ``unsigned int`` one 65535 → 0; both count on
+        (read as 16 bits, carried over 65,536 where the last number was within 10,000 of the
+        wrap). A number of 65,536 or more (a 32-bit counter) is taken as it is."""
+        if first < -32768 or first >= 65536:
+            return first
+        u = first + 65536 if first < 0 else first
+        last = self._last_seq
+        if last is None:
+            return u
+        base = last - last % 65536 if self._wrapped16 else 0
+        if last % 65536 >= 65536 - 10_000 and 0 < u + 65536 - last % 65536 <= 10_000 and \
+                last - last % 65536 == base:
+            self._wrapped16 = True  # a 16-bit counter: its later numbers are carried on
+            return base + 65536 + u  # across the wrap
+        return base + u
 
     def _judge_sequence(self, seq: int, v: tuple[int, ...], stamp: tuple[int, int]
                         ) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:
