@@ -259,19 +259,28 @@ def test_a_csv_with_time_in_milliseconds_is_refused(tmp_path, flight_session):
     assert json.loads(run_here("info", csv, "--json").stdout)["rate_hz"] > 100
 
 
-def test_another_boards_calibration_is_warned(tmp_path):
+@pytest.fixture(scope="module")
+def board_calibrations(tmp_path_factory) -> tuple[Path, Path]:
+    """(own, other): the calibration of sample_logs/flight.mcap's board (seed 4, the same unit
+    the flight simulates) and of another board's (sample_logs/multi_position.mcap, seed 2)."""
+    d = tmp_path_factory.mktemp("boards")
+    own, other = d / "own.json", d / "other.json"
+    mp = d / "mp4.mcap"
+    simulate(SimSettings(scenario="multi-position", seed=4, poses=26,
+                         samples_per_pose=400)).write(mp)
+    run_here("calibrate", mp, "-o", own)
+    run_here("calibrate", ROOT_SAMPLES / "multi_position.mcap", "-o", other)
+    return own, other
+
+
+def test_another_boards_calibration_is_warned(board_calibrations):
     """sample_logs/flight.mcap (seed 4) with its own board calibrated (the same seed simulates
     the same unit): its still bias after --calibration is a fraction of a deg/s, no warning;
     with another board's calibration (sample_logs/multi_position.mcap, seed 2) ≈ 10 deg/s is
     left and warned, for the methods that remove the pre-flight bias and for those that do
     not. (A board whose bias happens to lie within 5 deg/s of this one's is not caught.)"""
     flight = ROOT_SAMPLES / "flight.mcap"
-    own, other = tmp_path / "own.json", tmp_path / "other.json"
-    mp = tmp_path / "mp4.mcap"
-    simulate(SimSettings(scenario="multi-position", seed=4, poses=26,
-                         samples_per_pose=400)).write(mp)
-    run_here("calibrate", mp, "-o", own)
-    run_here("calibrate", ROOT_SAMPLES / "multi_position.mcap", "-o", other)
+    own, other = board_calibrations
     for method in ("complementary", "vqf", "smoother"):
         ok = json.loads(run_here("fuse", flight, "--method", method, "--calibration", own,
                                 "--json").stdout)
@@ -289,7 +298,8 @@ def test_another_boards_calibration_is_warned(tmp_path):
     assert max(abs(float(x)) for x in left.split("[")[1].split("]")[0].split(",")) < 1.0, left
 
 
-def test_another_boards_calibration_is_warned_by_export_report_and_tempcal(tmp_path):
+def test_another_boards_calibration_is_warned_by_export_report_and_tempcal(tmp_path,
+                                                                      board_calibrations):
     """Session 8 T8-16: fuse, drift and preflight warned another board's --calibration, but
     export wrote its corrected CSV, report its HTML and table, and tempcal merged this board's
     temperature model into that board's file without a word. The same check (the still gyro
@@ -298,12 +308,7 @@ def test_another_boards_calibration_is_warned_by_export_report_and_tempcal(tmp_p
     calibration keeps 10.3 deg/s (as fuse says), with its own a fraction of a deg/s — warned
     only with the other, on stderr and in the HTML."""
     flight = ROOT_SAMPLES / "flight.mcap"
-    own, other = tmp_path / "own.json", tmp_path / "other.json"
-    mp = tmp_path / "mp4.mcap"
-    simulate(SimSettings(scenario="multi-position", seed=4, poses=26,
-                         samples_per_pose=400)).write(mp)
-    run_here("calibrate", mp, "-o", own)
-    run_here("calibrate", ROOT_SAMPLES / "multi_position.mcap", "-o", other)
+    own, other = board_calibrations
     warm = tmp_path / "warm4.mcap"
     simulate(SimSettings(scenario="warm-up", seed=4, duration_s=600.0)).write(warm)
     for cal, warned in ((own, False), (other, True)):
