@@ -248,7 +248,8 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     slope = _lower_hull_slope(xs, ds)
     if slope is None or not 1.0 + slope > 0:
         return None
-    above = ds - ds[np.argmin(ds - slope * xs)] - slope * (xs - xs[np.argmin(ds - slope * xs)])
+    on = int(np.argmin(ds - slope * xs))  # a minimum on the hull edge
+    above = ds - ds[on] - slope * (xs - xs[on])
     sxx = float(np.sum((xs - xs.mean()) ** 2))
     sigma_b = float(np.sqrt(np.mean(above * above) / sxx)) if sxx > 0 else float("inf")
     err = 1.0 / (1.0 + slope) - 1.0
