@@ -108,9 +108,8 @@ def refuse_what_repair_does_not_take(path: Path) -> None:
     if csv_table_kind(path) is not None or path.suffix.lower() == ".csv":
         raise ImucalError(f"{path} is a CSV: imucal repair rewrites a damaged session "
                           ".mcap; a CSV is read as it is (fix or remove a bad row by hand)")
-    if path.is_file() and path.stat().st_size == 0:  # as every reader says it
-        raise ImucalError(f"{path}: the file is empty (0 bytes): there is nothing to repair; "
-                          "record the session again")
+    if path.is_file() and path.stat().st_size == 0:
+        return  # the session reader names an empty file, as every reader does
     raise ImucalError(f"{path}: not an MCAP session (neither its first nor its last bytes "
                       "are MCAP's magic): imucal repair rewrites a damaged session .mcap, and "
                       "this file is not one")
