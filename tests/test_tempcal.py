@@ -473,7 +473,8 @@ def test_preflight_keeps_the_temperature_model(exported, held_out, tmp_path):
             "-o", out)
     before, after = json.loads(paths["cal"].read_text()), json.loads(out.read_text())
     assert after["temperature_model"]["gyro"] == {
-        "coefficients": before["temperature_model"]["gyro"]["coefficients"]}
+        "coefficients": before["temperature_model"]["gyro"]["coefficients"],
+        "units": {"coefficients": "rad/s per °C^k (k: the column)"}}
     assert after["reference_temperature_c"] == before["reference_temperature_c"]
     assert after["gyro"]["bias"] != before["gyro"]["bias"]
 

@@ -28,6 +28,7 @@ from imucal.io.calibration_file import (
     FORMAT,
     Calibration,
     TemperatureCorrection,
+    with_units,
 )
 from imucal.io.calibration_file import to_json as calibration_to_json
 from imucal.io.imu_data import ImuData
@@ -215,7 +216,7 @@ class TempcalResult:
         obj["temperature_model"]["imucal_version"] = __version__
         if self.warnings:
             obj["temperature_model"]["warnings"] = list(self.warnings)
-        return obj
+        return with_units(obj)
 
 
 def smooth(x: np.ndarray, n: int) -> np.ndarray:

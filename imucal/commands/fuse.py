@@ -14,10 +14,13 @@ from rich.table import Table
 from imucal.analysis.fuse_settings import (
     DEFAULT_FUSE,
     CompensationFuse,
+    ComplementaryFuse,
     Form,
     FuseMethod,
+    GyroFuse,
     Kinematics,
     QuaternionFuse,
+    SmootherFuse,
     SweepMethod,
 )
 from imucal.commands.common import (
@@ -57,9 +60,6 @@ Reference = Annotated[Path | None, typer.Option(
     "carry their own.", show_default=False)]
 
 
-DEFAULT_ORDER: int = CompensationFuse.order
-DEFAULT_TAU_S: float = QuaternionFuse.tau_s
-"""The defaults --order and --tau stand for, in fuse --json's "parameters"."""
 _SETTINGS_OF_OPTION = {"gain": "gain", "order": "order", "time_constant": "time_constant_s",
                       "form": "form", "tau": "tau_s", "kinematics": "kinematics"}
 """fuse's method options → the settings field each sets."""
@@ -76,6 +76,25 @@ def _refuse_inapplicable(method: str, **options) -> None:
         flag = "--" + given[field_name].replace("_", "-")
         raise ImucalError(f"{flag} does not apply to --method {method}; drop {flag} (`imucal "
                           "fuse --help` says which method each option is for)")
+
+
+def _parameters_json(settings, rate_hz: float) -> dict:
+    """fuse --json's "parameters" (docs/conventions.md §3.5): the settings of the method that
+    ran, only its own (an option of another method is refused), its time constants in s both
+    under their option's name (``time_constant``, ``tau``: kept for the scripts that read them)
+    and under a name that carries the unit (``time_constant_s``, ``tau_s``)."""
+    if isinstance(settings, ComplementaryFuse):
+        tc = settings.time_constant_s
+        return {"gain": settings.gain if tc is None else None, "time_constant": tc,
+                "time_constant_s": tc, "effective_gain": settings.gain_at(rate_hz)}
+    if isinstance(settings, CompensationFuse):
+        return {"order": settings.order, "time_constant": settings.time_constant_s,
+                "time_constant_s": settings.time_constant_s, "form": settings.form}
+    if isinstance(settings, (QuaternionFuse, SmootherFuse)):
+        return {"tau": settings.tau_s, "tau_s": settings.tau_s}
+    if isinstance(settings, GyroFuse):
+        return {"kinematics": settings.kinematics}
+    return {}  # accel, vqf, vqf-offline: no options
 
 
 def fuse_cmd(
@@ -121,7 +140,7 @@ def fuse_cmd(
     implies) is reported too (not for --method accel, which reads no gyro and estimates no
     yaw)."""
     from imucal.analysis.fuse import inclination_rmse_deg, inflight_drift, yaw_note
-    from imucal.analysis.fuse_settings import ComplementaryFuse, fuse_settings
+    from imucal.analysis.fuse_settings import fuse_settings
     from imucal.api import fuse
     from imucal.io.attitude_csv import write_attitude_csv
     from imucal.io.output import ATTITUDE_CSV, atomic_output, check_outputs
@@ -151,15 +170,7 @@ def fuse_cmd(
         "samples": data.n,
         "duration_s": data.duration_s,
         "rate_hz": data.rate_hz,
-        "parameters": {"gain": gain if gain is not None else
-                       (DEFAULT_FUSE.gain if time_constant is None else None),
-                       "order": order if order is not None else DEFAULT_ORDER,
-                       "time_constant": time_constant,
-                       "effective_gain": settings.gain_at(data.rate_hz)
-                       if isinstance(settings, ComplementaryFuse) else None,
-                       "form": (form or Form.VECTOR).value,
-                       "tau": tau if tau is not None else DEFAULT_TAU_S,
-                       "kinematics": (kinematics or Kinematics.QUATERNION).value},
+        "parameters": _parameters_json(settings, data.rate_hz),
         "inclination_rmse_deg": rmse,
         "reference": _reference_kind(reference, q_true),
         "final_attitude_deg": {"roll": roll, "pitch": pitch, "yaw": yaw},
@@ -167,7 +178,7 @@ def fuse_cmd(
         np.asarray(result.bias)[-1].tolist(),
         "gyro_bias": _bias_json(data.t, result.bias, result.bias_sigma, result.bias_rows),
         "inflight_drift": None if drift is None else
-        {"t_s": drift[0].tolist(), "drift": drift[1].tolist(),
+        {"units": "rad/s", "t_s": drift[0].tolist(), "drift": drift[1].tolist(),
          "mean": drift[1].mean(axis=0).tolist()},
         "yaw_note": yaw_note(result.method),
         "notes": result.notes,

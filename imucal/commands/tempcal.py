@@ -182,7 +182,9 @@ def tempcal_cmd(
         warn(w)
     if json_out:
         if result.truth is not None:
-            obj["truth_max_error"] = result.truth
+            from imucal.io.calibration_file import TEMPERATURE_UNITS
+
+            obj["truth_max_error"] = {**result.truth, "units": TEMPERATURE_UNITS}
         # "warnings": what stderr said (the input's, then the fit's; the file keeps the fit's)
         print_json(with_load_warnings({**obj, "warnings": list(result.warnings)}, data))
         return

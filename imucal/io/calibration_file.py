@@ -150,6 +150,52 @@ class Calibration:
         return (w - self.gyro_bias) @ self.gyro_matrix.T
 
 
+UNITS: dict[str, dict[str, str]] = {
+    "": {"gravity": "m/s²", "reference_temperature_c": "°C"},
+    "accel": {"bias": "m/s²", "bias_sigma": "m/s²", "matrix": "1", "residual_rms": "m/s²",
+              "residual_rms_before": "m/s²", "between_pose_sigma": "m/s²", "scale": "1",
+              "scale_sigma": "1", "angles_deg": "deg", "angles_sigma_deg": "deg",
+              "cost": "(m/s²)²"},
+    "gyro": {"bias": "rad/s", "bias_sigma": "rad/s", "matrix": "1", "matrix_sigma": "1",
+             "scale": "1", "rotation_residual_rms": "rad",
+             "g_sensitivity.matrix": "rad/s per m/s²",
+             "g_sensitivity.matrix_sigma": "rad/s per m/s²",
+             "g_sensitivity.residual_rms": "rad/s"},
+    "temperature_c": {"mean": "°C", "min": "°C", "max": "°C"},
+    "static_intervals": {"initial_still_s": "s", "intervals.mean": "m/s²"},
+}
+"""The unit of each number of the calibration file, per object ("": the top level), as the
+``units`` map each object carries (docs/conventions.md §3.3): a reader need not know that imucal
+works in SI (``1``: dimensionless)."""
+TEMPERATURE_UNITS = {"accel": "m/s²", "gyro": "rad/s"}
+"""The unit of each sensor's bias change in the temperature model (its coefficients: this unit
+per °C^k, k the column)."""
+
+
+def with_units(obj: dict[str, Any]) -> dict[str, Any]:
+    """``obj`` (a calibration file's object) with a ``units`` map in it and in each of its
+    objects that :data:`UNITS` knows, naming the unit of each of their numbers that is present
+    (in place; returned for convenience)."""
+    for where, units in UNITS.items():
+        target = obj if where == "" else obj.get(where)
+        if not isinstance(target, dict):
+            continue
+        present = {k: u for k, u in units.items() if k.split(".")[0] in target}
+        if present:
+            target["units"] = present
+    tm = obj.get("temperature_model")
+    if isinstance(tm, dict):
+        tm["units"] = {"center_c": "°C", "valid_range_c": "°C", "bin_width_c": "°C",
+                       "span_c": "°C"}
+        for name, u in TEMPERATURE_UNITS.items():
+            part = tm.get(name)
+            if isinstance(part, dict):
+                part["units"] = {k: v for k, v in (
+                    ("coefficients", f"{u} per °C^k (k: the column)"), ("residual_rms", u),
+                    ("spread_before", u), ("spread_after", u)) if k in part}
+    return obj
+
+
 def _list(v: np.ndarray | None) -> list | None:
     return None if v is None else np.asarray(v).tolist()
 
@@ -168,7 +214,7 @@ def to_json(cal: Calibration) -> dict[str, Any]:
         obj["accel"] = {"bias": _list(cal.accel_bias), "matrix": _list(cal.accel_matrix)}
         obj["gyro"] = {"bias": _list(cal.gyro_bias), "matrix": _list(cal.gyro_matrix),
                        "scale": gyro_scale.tolist()}
-        return obj
+        return with_units(obj)
     s = d.accel_sigma
     obj["gravity_source"] = d.gravity_source
     obj["accel"] = {
@@ -228,7 +274,7 @@ def to_json(cal: Calibration) -> dict[str, Any]:
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "imucal_version": __version__,
     })
-    return obj
+    return with_units(obj)
 
 
 def _vec(d: dict, key: str, where: str, shape) -> np.ndarray:
