@@ -9,7 +9,7 @@ import sqlite3
 import subprocess
 
 import pytest
-from conftest import ROOT, run_here
+from conftest import ROOT, assert_one_line_error, run_here
 
 FLIGHT = ROOT.parent / "shared" / "data" / "flight_logs"
 needs_data = pytest.mark.skipif(not FLIGHT.is_dir(), reason="shared flight logs not present")
@@ -83,3 +83,43 @@ def test_a_damaged_ros2_bag_names_the_fix(tmp_path):
     con.close()
     assert 500 < n < 3000, n
     assert run_here("info", fixed, check=False).returncode == 0
+
+
+PARM_START, PARM_BYTES, PARM_END = 11_570, 31, 15_383
+"""test.BIN's parameter block: after its 130 FMT records (11,570 bytes), 123 PARM records of
+31 bytes, then its first data (the IMU record at 15,561 after two more FMT records)."""
+
+
+@needs_data
+@pytest.mark.parametrize("size", [11_880, PARM_START + PARM_BYTES, 13_000, 14_019, PARM_END,
+                                  15_561, 11_885])
+def test_a_dataflash_log_cut_inside_its_parameter_block(tmp_path, size):
+    """Session 8 T8-5: a copy that stops in the PARM block (at a record's end, or inside one)
+    was told to log the IMU topics; it is a copy cut short, and the message counts the whole
+    parameters it holds."""
+    data = (FLIGHT / "test.BIN").read_bytes()
+    assert data[PARM_END + 2] == 0x80 and data[PARM_END - PARM_BYTES + 2] != 0x80
+    cut = tmp_path / f"cut{size}.BIN"
+    cut.write_bytes(data[:size])
+    proc = run_here("info", cut, check=False)
+    parms = (min(size, PARM_END) - PARM_START) // PARM_BYTES
+    held = f"{parms} PARM record{'s' * (parms > 1)}"
+    assert_one_line_error(proc, f"{cut.name}: the file is cut short at byte {size} inside its "
+                          f"start-up block (its format definitions and {held}, "
+                          "before any data record; its FMT records declare IMU, IMU2",
+                          "copy the whole log from the vehicle again")
+    assert "log the IMU topics" not in proc.stderr and "record again" not in proc.stderr
+
+
+def test_a_whole_dataflash_log_without_imu_records_is_told_to_log_them(tmp_path):
+    """The advice kept where it is right: parameters and data, but no IMU logged."""
+    from test_logs import _df_file
+
+    log = tmp_path / "noimu.bin"
+    _df_file(log, {"PARM": (0x81, "QNf", "TimeUS,Name,Value"),
+                   "ATT": (0x82, "QfffHH", "TimeUS,Roll,Pitch,Yaw,ErrRP,ErrYaw")},
+             [("PARM", [0, b"LOG_BITMASK", 0.0])] * 5
+             + [("ATT", [1000 * k, 0.0, 0.0, 0.0, 0, 0]) for k in range(20)])
+    proc = run_here("info", log, check=False)
+    assert_one_line_error(proc, "no IMU data with both accelerometer and gyro (it holds: ATT, "
+                          "FMT, PARM)", "log the IMU topics and record again")

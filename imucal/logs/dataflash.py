@@ -75,6 +75,30 @@ def _untrimmed(q_vehicle: np.ndarray, trim_x_rad: float, trim_y_rad: float) -> n
 
 DEFINITION_TYPES = {"FMT", "FMTU", "UNIT", "MULT"}
 """Records that define the log's formats and units (written before the data)."""
+STARTUP_TYPES = DEFINITION_TYPES | {"PARM", "MSG", "VER"}
+"""Records ArduPilot writes at the start of every log, before its first data record: the
+definitions, the parameter block (every parameter, one PARM record each) and the start-up
+messages. A log holding nothing else stopped in its start-up block: a copy cut short, whatever
+LOG_BITMASK logs (every configuration logs data after it)."""
+
+
+def cut_in_startup(name: str, size: int, recs: _Records, declared: list[str]) -> ImucalError:
+    """A log that ends in its start-up block, after the definitions and before any data (the
+    parameter block a copy stopped in: not a logging configuration to change; session 8
+    T8-5)."""
+    held = []
+    for n in ("PARM", "MSG", "VER"):
+        ofs = recs.offsets(n)
+        k = 0 if not ofs.size else \
+            int(np.count_nonzero(ofs + int(recs.r.formats[recs.r.name_to_id[n]].len) <= size))
+        if k:
+            held.append(f"{k:,} {n} record{'s' * (k != 1)}")
+    what = ", ".join(held) or "the start of its parameter block"
+    defines = (f"; its FMT records declare {', '.join(declared[:6])}" if declared else "")
+    return ImucalError(f"{name}: the file is cut short at byte {size} inside its start-up "
+                       f"block (its format definitions and {what}, before any data "
+                       f"record{defines}): no IMU data to read; copy the whole log from the "
+                       "vehicle again")
 
 
 def looks_like_dataflash(path: Path) -> bool:
@@ -680,6 +704,8 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
         declared = [n for n in SOURCE_TYPES if n in recs.r.name_to_id]
         if set(recs.names) <= DEFINITION_TYPES:  # nothing but definitions: a copy cut short
             raise cut_in_definitions(name, int(recs.buf.size), declared)
+        if set(recs.names) <= STARTUP_TYPES:  # cut inside the parameter block (T8-5)
+            raise cut_in_startup(name, int(recs.buf.size), recs, declared)
         if recs.cut and not declared:  # cut inside a record before any IMU format
             raise ImucalError(
                 f"{name}: the file is cut short at byte {int(recs.buf.size)}, before any IMU "
