@@ -58,7 +58,9 @@ def test_ros_imu_channel_equals_the_si_data(tmp_path):
     assert np.array_equal(acc, data.accel) and np.array_equal(gyr, data.gyro)
     assert all(m.orientation_covariance[0] == -1 for m in imu)  # orientation not estimated
     stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in imu])
-    assert np.array_equal(stamps, read_session(out).log_time_ns.astype(np.int64))
+    # header.stamp: the fitted instants on the host's clock (docs/session-format.md), which
+    # are the simulator's log times (the true instants + 2 ms, exactly) to the ns
+    assert np.abs(stamps - read_session(out).log_time_ns.astype(np.int64)).max() <= 1
     # the mcap library's ROS 2 decoder agrees, and imucal's reader counts the channel
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

@@ -718,3 +718,41 @@ def _band(k: np.ndarray, tc: np.ndarray, slope: float, q: float) -> tuple[float,
             x2 = a + g * (z - a)
             f2 = width(x2)
     return min(f1, f2, width(slope)), worst
+
+
+HOST_MAP_BLOCKS = 256
+"""Blocks :func:`host_instants_ns` takes the least delayed arrival of (as
+:data:`CLOCK_BLOCKS`)."""
+
+
+def host_instants_ns(t_s: np.ndarray, host_time_ns: np.ndarray,
+                     blocks: int = HOST_MAP_BLOCKS) -> np.ndarray:
+    """The fitted sample instants ``t_s`` (s, on the device's clock: the time base of one run)
+    on the host's clock, ns since the epoch: the line host = a + (1 + b)·t under the host's
+    arrival stamps ``host_time_ns`` (a sample arrives after it was taken, by a latency that is
+    never negative, in bursts) — b from the lower convex hull of each block's least delayed
+    arrival (as :func:`device_clock_rate`, here at any baseline: a board clock 0.1 % off
+    parts from the host's by 5 ms in 5 s), a so that every arrival is on or after its
+    instant, the least delayed ones on it. So the instants keep the fit's regular steps (no
+    read-out jitter) and run at the host's rate, the least latency of the link ahead of the
+    true instants. Under 2 samples, or without an increasing ``t_s``, the arrival stamps
+    themselves. int64."""
+    t = np.asarray(t_s, dtype=np.float64)
+    host = np.asarray(host_time_ns).astype(np.int64)
+    n = t.size
+    if n < 2 or host.size != n or not bool(np.all(np.isfinite(t))) or not t[-1] > t[0]:
+        return host.copy()
+    h0 = int(host[0])
+    d = (host - h0) * 1e-9 - t
+    k = int(max(1, min(blocks, n // 8)))
+    edges = np.linspace(0, n, k + 1).astype(np.int64)
+    xs, ds = np.empty(k), np.empty(k)
+    for j in range(k):
+        a, b = int(edges[j]), int(edges[j + 1])
+        i = a + int(np.argmin(d[a:b]))
+        xs[j], ds[j] = t[i], d[i]
+    slope = _lower_hull_slope(xs, ds) if k >= 2 else None
+    if slope is None or not 1.0 + slope > 0:
+        slope = 0.0
+    offset = float(np.min(d - slope * t))  # every arrival on or after its instant
+    return h0 + np.round((offset + (1.0 + slope) * t) * 1e9).astype(np.int64)

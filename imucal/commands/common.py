@@ -100,9 +100,9 @@ CalibrationPath = Annotated[
 RosImuFlag = Annotated[
     bool, typer.Option("--ros-imu", help="Also write every sample as a standard "
                        "sensor_msgs/msg/Imu in SI on /imu/data, for ROS tools (Kalibr, "
-                       "allan_variance_ros, ros2 bag); its header.stamp is the sample's log "
-                       "time (a capture: when it arrived, with the link's jitter), not the "
-                       "fitted instants of `imucal export`'s t.")
+                       "allan_variance_ros, ros2 bag); its header.stamp is the sample's fitted "
+                       "instant (`imucal export`'s t) on the host's clock, without the link's "
+                       "jitter; written when the recording ends.")
 ]
 JsonFlag = Annotated[
     bool, typer.Option("--json", help="Print exactly one JSON object on stdout, nothing else.")

@@ -20,7 +20,7 @@ from imucal import __version__
 from imucal.session import integrity
 from imucal.session import records as mr
 from imucal.session import schema as ss
-from imucal.session.model import Pose, SensorConfig
+from imucal.session.model import HOST_STAMPED, Pose, SensorConfig
 
 SAMPLE_CHANNEL = 1
 TRUTH_CHANNEL = 2
@@ -208,6 +208,10 @@ class SessionWriter:
                                            ss.ROS_IMU_MSGDEF.encode()))
             self._channels.append(mr.channel(ROS_IMU_CHANNEL, 4, ss.ROS_IMU_TOPIC, "cdr"))
         self._ros_imu = ros_imu
+        self._ros_samples: list[tuple[np.ndarray, ...]] = []
+        """With ``ros_imu``: (raw, counter, device time, log time) of every sample written, for
+        /imu/data at :meth:`close` (its stamps are the whole recording's fitted instants)."""
+        self._host_stamped = config.source == HOST_STAMPED
 
         self._write(mr.MAGIC + mr.header(ss.PROFILE,
                                          f"imucal {__version__}; {integrity.SEALED_WRITER}"))
@@ -236,8 +240,6 @@ class SessionWriter:
             if self.blocks:
                 self._queue(SAMPLE_CHANNEL, _rows(_SAMPLE_COLUMNS, s, device_time_us=device_time_us,
                                                   log_time=log_time_ns, counter=counter, raw=raw))
-                if self._ros_imu:
-                    self._queue(ROS_IMU_CHANNEL, self._ros_imu_records(raw[s], log_time_ns[s]))
                 continue
             rec = np.empty(s.stop - s.start, ss.SAMPLE_RECORD)
             self._fill_header(rec, SAMPLE_CHANNEL, log_time_ns[s])
@@ -247,17 +249,34 @@ class SessionWriter:
             p["counter"] = counter[s]
             p["raw"] = raw[s]
             self._queue(SAMPLE_CHANNEL, rec)
-            if self._ros_imu:
-                self._queue(ROS_IMU_CHANNEL, self._ros_imu_records(raw[s], log_time_ns[s]))
+        if self._ros_imu and len(raw):
+            self._ros_samples.append((np.array(raw, np.int16), np.array(counter, np.uint32),
+                                      np.array(device_time_us, np.uint64),
+                                      np.array(log_time_ns, np.uint64)))
 
-    def _ros_imu_records(self, raw: np.ndarray, log_time_ns: np.ndarray) -> np.ndarray:
-        """/imu/data: the samples in SI at the nominal sensitivities, stamped with the log time;
-        orientation unknown (covariance[0] = −1, REP 145), other covariances unknown (0)."""
+    def _write_ros_imu(self) -> None:
+        """/imu/data for every sample written, at the end of the recording: its stamps are the
+        sample instants fitted over the whole recording (:func:`ros_imu_stamps`), its MCAP log
+        times the samples' (the arrival)."""
+        parts, self._ros_samples = self._ros_samples, []
+        if not parts:
+            return
+        raw, counter, dev, log = (np.concatenate([p[i] for p in parts]) for i in range(4))
+        del parts
+        stamps = ros_imu_stamps(counter, dev, log, self._host_stamped)
+        for s in self._pieces(ROS_IMU_CHANNEL, len(raw)):
+            self._queue(ROS_IMU_CHANNEL, self._ros_imu_records(raw[s], log[s], stamps[s]))
+
+    def _ros_imu_records(self, raw: np.ndarray, log_time_ns: np.ndarray,
+                         stamp_ns: np.ndarray) -> np.ndarray:
+        """/imu/data: the samples in SI at the nominal sensitivities, ``header.stamp`` the
+        fitted instant ``stamp_ns``, the MCAP log time the arrival; orientation unknown
+        (covariance[0] = −1, REP 145), other covariances unknown (0)."""
         rec = np.zeros(len(raw), ss.ROS_IMU_RECORD)
         self._fill_header(rec, ROS_IMU_CHANNEL, log_time_ns)
         p = rec["payload"]
         p["encap"] = ss.CDR_LE_HEADER
-        t = np.asarray(log_time_ns, dtype=np.uint64)
+        t = np.asarray(stamp_ns, dtype=np.uint64)
         p["sec"] = (t // 1_000_000_000).astype(np.int64)
         p["nanosec"] = t % 1_000_000_000
         p["frame_id_len"] = len(ss.ROS_IMU_FRAME_ID) + 1
@@ -329,6 +348,7 @@ class SessionWriter:
         """Flush, then write the summary section and footer that make the file indexed."""
         if self._closed:
             return
+        self._write_ros_imu()
         self.flush()
         data_crc, self._data_crc = self._data_crc or 0, None
         self._write(mr.data_end(data_crc))  # the CRC of everything before it (the MCAP spec)
@@ -520,6 +540,30 @@ class SessionWriter:
             len(self._metadata_index), len(self._chunk_indexes), t0 or 0, t1 or 0,
             {k: v for k, v in sorted(self._counts.items())},
         )
+
+
+def ros_imu_stamps(counter: np.ndarray, device_time_us: np.ndarray, log_time_ns: np.ndarray,
+                   host_stamped: bool = False) -> np.ndarray:
+    """The ``header.stamp`` (ns since the epoch, int64) of each sample's /imu/data message
+    (docs/session-format.md): the instant imucal fits for its analyses and ``export``'s ``t``
+    (the counter against the device clock, each run between the device's restarts on its own:
+    ``imucal.io.imu_data.session_timebase``), put on the host's clock under the arrival stamps
+    ``log_time_ns`` (:func:`~imucal.algo.timebase.host_instants_ns`, run by run)."""
+    from imucal.algo.timebase import fit_runs, host_instants_ns
+    from imucal.session.model import continued_counter, run_slices, unwrap_counter
+    from imucal.session.reader import _restart_rows
+
+    log = np.asarray(log_time_ns)
+    u = unwrap_counter(counter)
+    restarts = _restart_rows(u, None if host_stamped else
+                             np.asarray(device_time_us).astype(np.int64),
+                             log.astype(np.int64), host_clock=host_stamped)
+    tb = fit_runs(continued_counter(counter, restarts), device_time_us, log, restarts,
+                  host_stamped=host_stamped)
+    out = np.empty(len(log), np.int64)
+    for run in run_slices(len(log), restarts):
+        out[run] = host_instants_ns(tb.t[run], log[run])
+    return out
 
 
 def _open_locked(path: Path, exclusive: bool):
