@@ -122,7 +122,40 @@ def _data(data: ImuData | str | Path) -> ImuData:
     if isinstance(data, (str, Path)):
         return load(data)  # its reader refuses what is not a number
     _refuse_non_finite(data)
+    _refuse_unordered_time(data)
     return data
+
+
+def _refuse_unordered_time(data: ImuData) -> None:
+    """Refuse a ``t`` that does not strictly increase (an array sorted, concatenated or
+    resampled in a notebook), in one line naming the first row and the fix, as the CSV reader
+    refuses such a file (docs/conventions.md §3.1; session 9 T9-1): the methods integrate over
+    dt, and a dt of 0 or below made a quaternion filter divide by zero and the others integrate
+    backwards without a word."""
+    import numpy as np
+
+    from imucal.errors import ImucalError
+
+    t = np.asarray(data.t, float)
+    if t.size < 2:
+        return
+    d = np.diff(t)
+    if bool((d > 0).all()):
+        return
+    if bool((d == 0).all()):
+        raise ImucalError(
+            f"{data.shown}: t is {t[0]:.6g} s on every row (it never advances): t must "
+            "increase from row to row, in seconds — give the samples' times")
+    i = int(np.flatnonzero(d <= 0)[0]) + 1
+    back = int(np.count_nonzero(d < 0))
+    same = int(np.count_nonzero(d == 0))
+    counts = ", ".join(x for x in (back and f"{back:,} step(s) back",
+                                   same and f"{same:,} repeat(s)") if x)
+    raise ImucalError(
+        f"{data.shown}: t goes {'backwards' if d[i - 1] < 0 else 'nowhere'} at row {i} "
+        f"(t = {t[i - 1]:.6g} then {t[i]:.6g} s; {counts} in all): t must increase strictly "
+        "— sort the rows by t (np.argsort) and drop repeated instants, or pass the rows "
+        "before it")
 
 
 def _refuse_non_finite(data: ImuData) -> None:

@@ -120,3 +120,37 @@ def test_the_named_fix_works_against_truth():
     r = imucal.fuse(d, "complementary")
     assert np.isfinite(r.q).all()
     assert inclination_rmse_deg(r.q, d.truth_q) == pytest.approx(clean, abs=0.01)
+
+
+def _time_fault(d, fault: str):
+    t = d.t.copy()
+    if fault == "constant":
+        t[:] = 0.0
+    elif fault == "reversed":
+        t = t[::-1].copy()
+    elif fault == "back":
+        t[3000] = t[2990]  # one stamp 10 samples back
+    else:  # a repeated instant
+        t[4000] = t[3999]
+    return __import__("dataclasses").replace(d, t=t)
+
+
+@pytest.mark.parametrize("call", ["complementary", "quaternion", "smoother", "vqf", "drift",
+                                  "calibrate"])
+@pytest.mark.parametrize(("fault", "needle"), [
+    ("constant", "t is 0 s on every row (it never advances)"),
+    ("reversed", "t goes backwards at row 1 (t = 30.0055 then 30.0005 s; 5,998 step(s) back"),
+    ("back", "t goes backwards at row 3000 (t = 15.0028 then 14.9577 s; 1 step(s) back"),
+    ("repeat", "t goes nowhere at row 4000 (t = 20.0053 then 20.0053 s; 1 repeat(s)"),
+])
+def test_a_time_that_does_not_increase_is_refused_naming_the_row(call, fault, needle):
+    """Session 9 T9-1: t = 0 on every row made quaternion and smoother raise ZeroDivisionError,
+    and a t reversed or stepping back was integrated without a word: every call taking samples
+    refuses a t that does not strictly increase, as the CSV reader refuses such a file."""
+    d = _time_fault(imucal.load(FLIGHT_LOG), fault)
+    run = {"calibrate": imucal.calibrate, "drift": imucal.drift}
+    with pytest.raises(ImucalError) as e:
+        (run[call] if call in run else lambda x: imucal.fuse(x, call))(d)
+    msg = str(e.value)
+    assert needle in msg and "\n" not in msg, msg
+    assert "must increase" in msg
