@@ -583,6 +583,9 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
         check_counts(accel, ("ax", "ay", "az"), suffix, path)
     if units.gyro_unit == "counts":
         check_counts(gyro, ("gx", "gy", "gz"), suffix, path)
+    coarse = coarse_values_warning(
+        path, [(accel, ("ax", "ay", "az"), units.accel_unit),
+               (gyro, ("gx", "gy", "gz"), units.gyro_unit)], suffix)
     accel *= fa
     gyro *= fg
     if frd:
@@ -590,7 +593,7 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
         gyro *= _FRD_SIGNS
     has_temp = "temp" in cols and df[cols["temp"]].notna().any()  # an empty column: no temp
     temp, temp_note, held = _temperature(df, cols, t, path) if has_temp else (None, None, None)
-    warned = [w for w in (cut, stepped, held) if w]
+    warned = [w for w in (cut, stepped, held, coarse) if w]
     if temp is not None:
         hot = check_temperature(temp, path)
         if hot:
@@ -604,6 +607,85 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
                    t0_s=float(t[0]) if len(t) else 0.0, load_warnings=warned,
                    gyro_read_range_dps=units.gyro_range if units.gyro_unit == "counts"
                    else None, gyro_read_unit=units.gyro_unit)
+
+
+UNIT_WORDS = {"mps2": "m/s²", "g": "g", "rads": "rad/s", "dps": "deg/s"}
+COARSE_SHARE = 0.1
+"""A print whose rounding (a step q adds q²/12 of white variance) is more than this share of
+the values' sample-to-sample variance is warned: the noise density it inflates by 5 % or more."""
+COARSE_WINDOW = 100
+"""Rows per window of :func:`_noise_variance` (the quietest windows' noise, not the motion's)."""
+
+
+def _print_step(v: np.ndarray) -> float | None:
+    """The coarsest power of ten (10⁰ … 10⁻⁶, in the file's unit) that every finite value of
+    ``v`` is a multiple of: the decimals the logger printed (None: finer, or no values)."""
+    v = v[np.isfinite(v)]
+    if v.size < 2 * COARSE_WINDOW or not np.any(v):
+        return None
+    for k in range(0, 7):
+        q = 10.0 ** -k
+        r = v / q
+        if np.all(np.abs(r - np.round(r)) < 1e-3):
+            return q
+    return None
+
+
+def _noise_variance(v: np.ndarray) -> float:
+    """The values' sample-to-sample noise variance: half the variance of the first differences
+    per window of :data:`COARSE_WINDOW` rows, the median over the windows (a recording's motion
+    raises some windows', not the median of a still or partly still one)."""
+    d = np.diff(v)
+    n = d.size // COARSE_WINDOW
+    if n < 1:
+        return float(np.var(d) / 2)
+    per = d[:n * COARSE_WINDOW].reshape(n, COARSE_WINDOW)
+    return float(np.median(np.var(per, axis=1)) / 2)
+
+
+def coarse_values_warning(path: Path, sensors: list[tuple[np.ndarray, tuple[str, ...], str]],
+                          suffix: str = "") -> str | None:
+    """The warning for axes printed with too few decimals (session 9 T9-2): their values all on
+    a decimal grid q (an Arduino's ``Serial.print(x, 2)`` in g: 0.01 g) whose rounding noise,
+    q²/12, is more than :data:`COARSE_SHARE` of their sample-to-sample variance — the noise
+    figures then measure the print as well as the sensor (the rounding adds its variance to the
+    white noise). ``sensors``: (N×3 values in the file's unit, column names, unit name); raw
+    counts are the chip's own steps and not judged. None when no axis is coarse."""
+    parts = []
+    for values, names, unit in sensors:
+        if unit not in UNIT_WORDS:
+            continue
+        found = []
+        for j, name in enumerate(names):
+            v = np.asarray(values[:, j], float)
+            q = _print_step(v)
+            if q is None:
+                continue
+            total = _noise_variance(v[np.isfinite(v)])
+            rounding = q * q / 12.0
+            if total <= 0 or rounding <= COARSE_SHARE * total:
+                continue
+            sensor = max(total - rounding, 0.0)
+            found.append((name + suffix, q, math.sqrt(sensor), math.sqrt(total / sensor) - 1
+                          if sensor > 0 else math.inf))
+        if not found:
+            continue
+        word = UNIT_WORDS[unit]
+        steps = sorted({q for _, q, _, _ in found})
+        step = " / ".join(f"{q:g} {word}" for q in steps)
+        noise = max(n for _, _, n, _ in found)
+        more = max(m for _, _, _, m in found)
+        parts.append(f"{', '.join(n for n, _, _, _ in found)} are printed to {step} (every "
+                     f"value a multiple of it), coarse against their noise (≈ {noise:.2g} "
+                     f"{word} rms from sample to sample): the rounding adds {steps[-1]:g}/√12 "
+                     f"= {steps[-1] / math.sqrt(12):.2g} {word} rms of white noise, and the "
+                     "noise figures include it ("
+                     + ("most of them" if not math.isfinite(more) else f"≈ +{100 * more:.0f} %")
+                     + ")")
+    if not parts:
+        return None
+    return (f"{path.name}: " + "; ".join(parts) + ": print 2–3 more decimals (Arduino "
+            "Serial.print(x, 5)) or the raw counts")
 
 
 SPARSE_TEMP_SPREAD = 2.0
