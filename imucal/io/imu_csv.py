@@ -623,10 +623,14 @@ def _print_step(v: np.ndarray) -> float | None:
     v = v[np.isfinite(v)]
     if v.size < 2 * COARSE_WINDOW or not np.any(v):
         return None
-    for k in range(0, 7):
+    def on(x: np.ndarray, q: float) -> bool:
+        r = x / q
+        return bool(np.all(np.abs(r - np.round(r)) < 1e-3))
+
+    head = v[:4096]  # a grid the first rows are not on is none: the whole column is read only
+    for k in range(0, 7):  # for the grids they are on
         q = 10.0 ** -k
-        r = v / q
-        if np.all(np.abs(r - np.round(r)) < 1e-3):
+        if on(head, q) and on(v, q):
             return q
     return None
 
