@@ -343,28 +343,69 @@ def oadev_grids(segments: list[Columns], rate: float,
     d = sum(b.shape[1] for b in _blocks(segments[0]))
     total = np.zeros((len(union), d))
     count = np.zeros(len(union))
-    for seg in segments:
+    lengths = np.zeros(len(segments))
+    counts = np.zeros((len(segments), len(union)))
+    for k, seg in enumerate(segments):
         s, c = oadev_sums(seg, rate, union)
         total += s
         count += c
-    n_total = sum(len(_blocks(s)[0]) for s in segments)
+        lengths[k] = len(_blocks(seg)[0])
+        counts[k] = c
     out = []
     for g in grids:
         idx = np.searchsorted(union, np.asarray(g, np.int64))
-        out.append(_result(np.asarray(g, np.int64), total[idx], count[idx], rate, n_total, d))
+        out.append(_result(np.asarray(g, np.int64), total[idx], count[idx], rate, lengths,
+                           counts[:, idx], d))
     return out
 
 
-def _result(ms, total, count, rate, n_total, d) -> AllanResult:
+def _result(ms, total, count, rate, lengths, counts, d) -> AllanResult:
     with np.errstate(invalid="ignore", divide="ignore"):
         adev = np.sqrt(total / (2.0 * count[:, None])) / ms[:, None] * rate
     keep = count > 1
-    ms, adev, count = ms[keep], adev[keep], count[keep]
+    ms, adev, count, counts = ms[keep], adev[keep], count[keep], counts[:, keep]
     tau = ms / rate
     alpha = noise_alpha(tau, adev)
-    edf = np.stack([edf_simple(n_total, ms, alpha[:, c]) for c in range(d)], axis=1)
+    edf = np.stack([pooled_edf(lengths, counts, ms, alpha[:, c]) for c in range(d)], axis=1)
     lo, hi = confidence_interval(adev, edf)
     return AllanResult(tau, adev, count, edf, lo, hi)
+
+
+def pooled_edf(lengths: np.ndarray, counts: np.ndarray, m: np.ndarray,
+               alpha: np.ndarray) -> np.ndarray:
+    """Degrees of freedom of the overlapping ADEV pooled over gap-free segments (session 9
+    T9-6): each segment k of ``lengths[k]`` samples that has terms at m (``counts[k]`` of them,
+    K×T) is an independent estimate with :func:`edf_simple` degrees of freedom e_k, and the
+    pooled variance weighs them by their terms, so by Satterthwaite
+    EDF = (Σ c_k)² / Σ (c_k² / e_k) — the sum of the e_k for equal segments, one segment's own
+    where only it reaches m (a segment too short for m adds nothing). One segment: its
+    :func:`edf_simple`."""
+    c = np.asarray(counts, float)
+    n = np.asarray(lengths, float)[:, None]
+    e = edf_simple_array(np.broadcast_to(n, c.shape), np.broadcast_to(np.asarray(m, float),
+                                                                      c.shape),
+                         np.broadcast_to(np.asarray(alpha), c.shape))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.where(c > 0, c * c / e, 0.0).sum(axis=0)
+        out = c.sum(axis=0) ** 2 / inv
+    return np.where(np.isfinite(out) & (out >= 1.0), out, 1.0)
+
+
+def edf_simple_array(n: np.ndarray, m: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """:func:`edf_simple` element by element over arrays of equal shape (n, m and α each
+    per element; the test keeps the two equal): at least 1, and 1 where the formula fails (a
+    segment of 3 samples for α = −2)."""
+    n = np.asarray(n, float)
+    m = np.asarray(m, float)
+    a = np.asarray(alpha)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e2 = (n + 1) * (n - 2 * m) / (2 * (n - m))
+        e1 = np.exp(np.sqrt(np.log((n - 1) / (2 * m)) * np.log((2 * m + 1) * (n - 1) / 4)))
+        e0 = (3 * (n - 1) / (2 * m) - 2 * (n - 2) / n) * (4 * m**2 / (4 * m**2 + 5))
+        em1 = np.where(m == 1, 2 * (n - 2) / (2.3 * n - 4.9), 5 * n**2 / (4 * m * (n + 3 * m)))
+        em2 = (n - 2) / (m * (n - 3) ** 2) * ((n - 1) ** 2 - 3 * m * (n - 1) + 4 * m**2)
+        e = np.select([a == 2, a == 1, a == 0, a == -1], [e2, e1, e0, em1], em2)
+    return np.where(np.isfinite(e), np.maximum(e, 1.0), 1.0)
 
 
 def noise_alpha(tau: np.ndarray, adev: np.ndarray) -> np.ndarray:
