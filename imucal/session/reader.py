@@ -1899,6 +1899,11 @@ def damage_message(name: str, reason: str, samples: int, recovered_bytes: int,
     lost per channel (``lost``: topic → messages, :func:`describe_lost`), and the fix (every
     command's warning, ``info``'s and a ``batch`` failure's)."""
     lost_words = describe_lost(lost or {})
+    if samples == 0:  # nothing for repair to write (it refuses): say so (session 9 T9-9)
+        return (f"{name}: {reason}; no sample could be recovered ({recovered_bytes:,} of "
+                f"{file_bytes:,} bytes readable, none of them samples)"
+                f"{'; lost ' + lost_words if lost_words else ''}: there is nothing to repair — "
+                "copy the file again from where it was recorded, or record again")
     return (f"{name}: {reason}; recovered {samples:,} samples ({recovered_bytes:,} of "
             f"{file_bytes:,} bytes){'; lost ' + lost_words if lost_words else ''}. "
             f"`imucal repair {name} -o FIXED.mcap` writes a complete file.")
