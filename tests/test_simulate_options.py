@@ -110,3 +110,21 @@ def test_a_gauss_markov_sigma_is_echoed_as_given_with_its_unit(tmp_path, args, n
     proc = run_here("simulate", "static", "-o", out, "--duration", "1", *args, check=False)
     assert_one_line_error(proc, needle)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("duration", ["0.01", "1e-9", "0.015", "0.02"])
+def test_a_duration_under_two_samples_is_refused(tmp_path, duration):
+    """Session 9 T9-8: it wrote a 0- or 1-sample session "of −0.0 s" with exit 0, which every
+    command then refuses."""
+    out = tmp_path / "short.mcap"
+    proc = run_here("simulate", "static", "-o", out, "--duration", duration, check=False)
+    assert_one_line_error(proc, f"--duration {float(duration):g} s holds",
+                          "a recording needs at least 2", "give --duration 0.0204 or more")
+    assert not out.exists()
+
+
+def test_the_duration_the_refusal_names_is_enough(tmp_path):
+    out = tmp_path / "two.mcap"
+    run_here("simulate", "static", "-o", out, "--duration", "0.0204")
+    info = json.loads(run_here("info", out, "--json").stdout)
+    assert info["samples"] == 2 and info["rate_hz"] is not None

@@ -349,6 +349,11 @@ class Simulation:
         self.internal_rate = INTERNAL_RATE_HZ * (1 + self.clock_error)
         self.true_rate = self.internal_rate / self.step
         self.n_out = int(math.floor(self.trajectory.duration * self.true_rate))
+        if self.n_out < 2:  # every command refuses fewer (docs/conventions.md §3.7; T9-8)
+            raise ImucalError(
+                f"--duration {self.trajectory.duration:g} s holds {self.n_out} sample(s) at "
+                f"{self.nominal_rate:g} Hz: a recording needs at least 2 (every command "
+                f"refuses fewer); give --duration {2.0 / self.nominal_rate * 1.02:.3g} or more")
         self.keep = self._gap_mask()
         self.adc_clipped = np.zeros(6, np.int64)
         """Internal samples the ADC saturated at the full-scale range before the DLPF, per axis
