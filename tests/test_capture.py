@@ -2,6 +2,8 @@
 samples, exact drop counting, fault injection, a vanishing port, text sketches, I2C overflow
 recovery, guided poses, and the CLI."""
 
+import json
+
 import numpy as np
 import pytest
 from conftest import assert_one_line_error, run_here
@@ -539,3 +541,31 @@ def test_a_board_that_resets_mid_capture_is_restarted_and_recorded_on(tmp_path):
     assert sum(c.startswith("CFG 4 500 2") for c in fake.commands) >= 2
     words = " ".join(stats.events)
     assert "no data from the firmware" in words and "answered again" in words
+
+
+@pytest.mark.parametrize("poses", ["1", "3"])
+def test_guided_multi_position_refuses_poses_calibrate_cannot_fit(tmp_path, poses):
+    """Session 9 T9-7: `--guided multi-position --poses 3` recorded a guided session that
+    calibrate then refused (it needs 4 poses); the capture is refused before it starts."""
+    out = tmp_path / "g.mcap"
+    proc = run_here("capture", "--source", "sim", "--scenario", "multi-position", "--guided",
+                    "multi-position", "--poses", poses, "--speed", "1000", "-o", out,
+                    check=False)
+    assert_one_line_error(proc, f"--poses {poses}: `imucal calibrate` needs at least 4 poses",
+                          "give --poses 12 or more")
+    assert not out.exists()
+    # the 4 is calibrate's own: a 3-pose recording is refused by it
+    three = tmp_path / "three.mcap"
+    run_here("simulate", "multi-position", "--poses", "3", "--samples-per-pose", "300", "-o",
+             three)
+    assert "a calibration needs at least 4" in run_here("calibrate", three, check=False).stderr
+
+
+def test_guided_multi_position_warns_of_a_partial_model_and_calibrates(tmp_path):
+    out = tmp_path / "g4.mcap"
+    proc = run_here("capture", "--source", "sim", "--scenario", "multi-position", "--guided",
+                    "multi-position", "--poses", "4", "--speed", "1000", "-o", out)
+    assert "--poses 4: a calibration of 4 poses fits the accelerometer's bias only" in \
+        proc.stderr
+    obj = json.loads(run_here("calibrate", out, "--json").stdout)
+    assert obj["poses"] == 4 and obj["accel"]["model"] == 3  # bias only, as warned

@@ -116,6 +116,8 @@ def capture_cmd(
         raise ImucalError(f"--address {address!r} is not a number (0x68 or 0x69)") from None
     _check_bounds(baud=baud, duration=duration, speed=speed, poses=poses,
                   samples_per_pose=samples_per_pose)
+    if guided_name == "multi-position":
+        _check_guided_poses(poses)
     # the one range of --rate (simulate's too): the chip's at this DLPF (a text sketch's DLPF
     # is its own); the simulator's settings check it, with the simulator's own limit
     sim_settings = None
@@ -245,6 +247,31 @@ def capture_cmd(
               f", {stats.device_s:.1f} of {duration:g} s" if duration is not None else "")
         raise Interrupted(f"the capture so far is saved in {output} ({stats.samples:,} "
                           f"samples{of}), a complete file")
+
+
+GUIDED_MIN_POSES = 4
+"""The fewest poses `imucal calibrate` fits (a bias-only fit of 3 parameters)."""
+GUIDED_BIAS_SCALE_POSES = 7
+"""… and a bias + scale fit (6 parameters); the full model takes ``--min-poses`` (12)."""
+
+
+def _check_guided_poses(poses: int) -> None:
+    """``--guided multi-position --poses N``: refuse a capture `imucal calibrate` could not fit
+    (under 4 poses), before the device is opened, and warn of one that gives only part of the
+    model (session 9 T9-7)."""
+    from imucal.analysis.calibrate_settings import CalibrationSettings
+
+    full = CalibrationSettings().min_poses
+    if poses < GUIDED_MIN_POSES:
+        raise ImucalError(
+            f"--poses {poses}: `imucal calibrate` needs at least {GUIDED_MIN_POSES} poses (a "
+            f"bias-only fit; {GUIDED_BIAS_SCALE_POSES} for bias and scale, {full} for the full "
+            "model); give --poses 12 or more (the default is 26)")
+    if poses < full:
+        part = "bias only" if poses < GUIDED_BIAS_SCALE_POSES else "bias and scale at most"
+        warn(f"--poses {poses}: a calibration of {poses} poses fits the accelerometer's "
+             f"{part}; the full model (bias, scale, misalignment) needs {full} (the default is "
+             "26)")
 
 
 CAPTURE_BOUNDS = {"baud": (1, 4_000_000), "duration": (0.001, 7 * 86400.0),
