@@ -35,6 +35,9 @@ from imucal.io.imu_data import ImuData
 
 SENSORS = ("accel", "gyro")
 UNITS = {"accel": ("m/s²", "m/s²/√Hz", "m/s³/√Hz"), "gyro": ("rad/s", "rad/s/√Hz", "rad/s²/√Hz")}
+TERM_UNITS = {"accel": ("m/s", "m/s³"), "gyro": ("rad", "rad/s²")}
+"""The quantisation Q (σ² = 3Q²/τ²: the sensor's unit × s) and rate ramp R (σ² = R²τ²/2: its
+unit per s), per sensor (session 9 T9-3)."""
 
 
 @dataclass(frozen=True)
@@ -201,9 +204,11 @@ class DriftResult:
                         vals.append(t.upper_bound)
                         bounded.append(axis)
                 out[f"{key}_{field_}"] = max(vals) if vals else None
-                if bounded:
+                if bounded:  # too short for a random walk; white left out for another term
+                    why = ("record longer" if term == "random_walk" else "the chosen noise "
+                           "model leaves it out: another term describes the short τ")
                     notes.append(f"{key}_{field_}: an upper bound — the curve does not resolve "
-                                 f"it on {', '.join(bounded)} (record longer)")
+                                 f"it on {', '.join(bounded)} ({why})")
             hump = gauss_markov_text(name, s)
             if hump:
                 notes.append(f"{key}: {hump}, which Kalibr's model (white noise and random "
@@ -220,7 +225,8 @@ class DriftResult:
             rw = s.term("random_walk")
             out[name] = {
                 "units": {"mean": u, "noise_density": ud, "random_walk": ur,
-                          "bias_instability": u, "gauss_markov_sigma": u,
+                          "bias_instability": u, "quantization": TERM_UNITS[name][0],
+                          "rate_ramp": TERM_UNITS[name][1], "gauss_markov_sigma": u,
                           "gauss_markov_tau_c_s": "s"},
                 "mean": s.mean.tolist(),
                 "std": s.std.tolist(),

@@ -148,6 +148,10 @@ def _print(r) -> None:
             else:
                 cells = [_fmt(v, scale, fmt) for v in getattr(s, key).tolist()]
             t.add_row(label, *cells)
+        for key, label in (("quantization", QUANT_LABEL[name]), ("rate_ramp", RAMP_LABEL[name])):
+            if any(key in f.chosen for f in s.fits):  # the model kept it on some axis (T9-3)
+                scale = 180 / math.pi if name == "gyro" else 1.0
+                t.add_row(label, *[_term_cell(f.terms[key], scale, "%.2e") for f in s.fits])
         if any(v is not None for v in s.term("gauss_markov")):
             scale, fmt = rows[name][4][2], rows[name][4][3]
             unit = "deg/h" if name == "gyro" else "µg"
@@ -161,12 +165,20 @@ def _print(r) -> None:
                                        for v, r2 in zip(s.temp_slope, s.temp_r2, strict=True)])
         console.print(t)
     console.print("  — : the curve does not show that term (e.g. no flat bias-instability "
-                  "floor); ≤ : not resolved (the recording is too short), an upper bound from "
-                  "the longest τ; ± : the 68 % interval from the Allan curve's degrees of "
+                  "floor); ≤ : not resolved, an upper bound (the random walk's from the longest "
+                  "τ: record longer; the noise density's from the shortest, where the chosen "
+                  "model has another term, e.g. quantisation); ± : the 68 % interval from the "
+                  "Allan curve's degrees of "
                   "freedom (the trend's: its 1σ from the white noise and the random walk; a "
                   "trend within 2σ of 0 is no evidence of drift)")
     for w in result_notes(r):
         console.print(f"  {escape(str(w))}")
+
+
+QUANT_LABEL = {"gyro": "quantisation, deg", "accel": "quantisation, m/s"}
+RAMP_LABEL = {"gyro": "rate ramp, deg/s²", "accel": "rate ramp, m/s³"}
+"""Table rows of the quantisation and rate-ramp terms, shown when the noise model keeps them
+(docs/conventions.md §3.4)."""
 
 
 def result_notes(r) -> list[str]:

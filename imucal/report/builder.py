@@ -151,8 +151,10 @@ def drift_sections(report: Report, result, data, prefix: str = "") -> None:
     s.plots(svgs)
     s.table(["parameter (SI units)", "x", "y", "z", "τ range used"], rows)
     if bounded:
-        s.text("≤ : not resolved (the recording is too short), an upper bound from the longest "
-               "τ; — : the curve does not show the term.", "note")
+        s.text("≤ : not resolved, an upper bound (the random walk's from the longest τ: "
+               "record longer; the noise density's from the shortest, where the chosen model "
+               "has another term, e.g. quantisation); — : the curve does not show the term.",
+               "note")
     k = result.kalibr()
     upper = {n.split(":", 1)[0] for n in k["notes"] if ": an upper bound" in n}
 

@@ -166,9 +166,13 @@ def _noise_bounds(c: ReportContent) -> dict[tuple[str, str], str]:
         sd = c.drift.sensors[sensor]
         for term in ("white", "random_walk", "bias_instability"):
             for ax, ub in zip("xyz", sd.upper_bounds(term), strict=True):
-                if ub is not None:
-                    out[(f"{sensor}_{term}", ax)] = (f"not resolved (the recording is too "
-                                                     f"short): at most {ub:.3g}; record longer")
+                if ub is None:
+                    continue
+                out[(f"{sensor}_{term}", ax)] = (  # white: left out for another term (T9-3)
+                    f"not resolved (the chosen noise model leaves it out: another term "
+                    f"describes the short τ): at most {ub:.3g}" if term == "white" else
+                    f"not resolved (the recording is too short): at most {ub:.3g}; record "
+                    "longer")
     return out
 
 
