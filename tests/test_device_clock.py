@@ -117,3 +117,20 @@ def test_the_simulators_clock_option():
     assert set_.truth_params()["gyro_T"] == drawn.truth_params()["gyro_T"]
     with pytest.raises(ImucalError, match="device-clock-ppm"):
         SimSettings(scenario="static", device_clock_error_ppm=30000.0)
+
+
+@pytest.mark.parametrize(("seed", "ppm"), [(3, 300.0), (3, -2000.0), (4, 300.0), (6, 5000.0)])
+def test_the_rate_sigma_holds_the_time_bases_own_error(tmp_path, seed, ppm):
+    """Session 9 T9-14: a simulated 300 ppm board clock read 300.0012 ± 4.4e-7 ppm (2,600σ
+    off): the 1σ left out the error of the device time base's own rate (its stamps' jitter and
+    µs rounding over the recording). Against the simulator's clock error now within 3σ."""
+    from imucal.io.load import load_imu
+
+    path = tmp_path / "c.mcap"
+    simulate(SimSettings(scenario="six-position", seed=seed,
+                         device_clock_error_ppm=ppm)).write(path)
+    clock = load_imu(path).device_clock
+    assert clock is not None
+    err = clock.rate_error_ppm - ppm
+    assert abs(err) < 3 * clock.rate_error_sigma_ppm, (err, clock)
+    assert clock.rate_error_sigma_ppm < 0.01  # still far below a ppm

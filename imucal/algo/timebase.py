@@ -7,6 +7,7 @@ counter recovers the sample period and removes the jitter.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -208,7 +209,8 @@ class DeviceClock:
 
 
 def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
-                      blocks: int = CLOCK_BLOCKS) -> DeviceClock | None:
+                      blocks: int = CLOCK_BLOCKS,
+                      time_base_residual_s: float = 0.0) -> DeviceClock | None:
     """The device clock's rate against the host's, from the instants on the device's clock
     (``t_device_s``, s: the fitted time base) and the host's arrival stamps (``host_time_ns``,
     the samples' log time: a sample arrives after it was taken, by a latency that is never
@@ -222,9 +224,13 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     latency timer) that beats with the sample period — 3 ppm over 6 minutes where the hull
     edge is within 0.6. The device's rate error is 1/(1 + b) − 1; its 1σ is the scatter of
     the minima above the line over the baseline's leverage (the read phase's sawtooth
-    included: on the cautious side). None when under :data:`CLOCK_MIN_BASELINE_S` of host
-    time or :data:`CLOCK_MIN_BLOCKS` blocks. Works block by block (no temporary the length
-    of the recording)."""
+    included: on the cautious side), and in quadrature the error of ``t_device_s``'s own rate:
+    a straight-line fit of the device's stamps against its counter whose residuals are
+    ``time_base_residual_s`` rms (their jitter and µs rounding) has a relative slope error of
+    residual·√12 / (√n · span) — the rate is read against that time base (session 9 T9-14:
+    without it a simulated 300 ppm clock read 300.0012 ± 4.4e-7 ppm). None when under
+    :data:`CLOCK_MIN_BASELINE_S` of host time or :data:`CLOCK_MIN_BLOCKS` blocks. Works block
+    by block (no temporary the length of the recording)."""
     t = np.asarray(t_device_s)
     n = t.size
     if n != len(host_time_ns) or n < 2 * CLOCK_MIN_BLOCKS:
@@ -253,8 +259,11 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     sxx = float(np.sum((xs - xs.mean()) ** 2))
     sigma_b = float(np.sqrt(np.mean(above * above) / sxx)) if sxx > 0 else float("inf")
     err = 1.0 / (1.0 + slope) - 1.0
-    return DeviceClock(float(err * 1e6), float(sigma_b / (1.0 + slope) ** 2 * 1e6),
-                       float(baseline))
+    hull_ppm = sigma_b / (1.0 + slope) ** 2 * 1e6
+    span = float(t[-1] - t[0])
+    fit_ppm = (time_base_residual_s * math.sqrt(12.0) / (math.sqrt(n) * span) * 1e6
+               if time_base_residual_s > 0 and span > 0 else 0.0)
+    return DeviceClock(float(err * 1e6), float(math.hypot(hull_ppm, fit_ppm)), float(baseline))
 
 
 def _lower_hull_slope(x: np.ndarray, y: np.ndarray) -> float | None:

@@ -287,7 +287,7 @@ def _print_table(r, obj: dict) -> None:
                   f": the gyro scale, fitted on that clock, is {clock['scale_error_ppm']:+.0f} "
                   "ppm off true seconds (right for recordings on this board's clock)")
         console.print(f"  device clock {clock['rate_error_ppm']:+.1f} ± "
-                      f"{clock['rate_error_sigma_ppm']:.1f} ppm against the host's over "
+                      f"{clock['rate_error_sigma_ppm']:.2g} ppm against the host's over "
                       f"{clock['baseline_s']:.0f} s{effect} (gyro.device_clock)")
     for turn in obj["gyro"].get("closed_turns") or []:
         console.print(f"  full turn at samples {turn['start']}–{turn['end']}: "

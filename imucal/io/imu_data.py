@@ -252,7 +252,8 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         ros_topic=ROS_IMU_TOPIC if any(c.get("topic") == ROS_IMU_TOPIC and c.get("messages")
                                        for c in session.channels) else None,
         restarts=np.asarray(session.restarts, np.int64),
-        device_clock=session_device_clock(session, tb.t),
+        device_clock=session_device_clock(session, tb.t, tb.residual_rms_s if tb.fitted
+                                          else 0.0),
     )
 
 
@@ -263,15 +264,18 @@ simulated board's) while the log times are the host's arrival stamps: what
 times are the host's."""
 
 
-def session_device_clock(session: Session, t: np.ndarray) -> DeviceClock | None:
-    """:func:`device_clock_rate` of a session's time base ``t`` (s, on its device clock)
-    against its host log times; over the longest run when the device restarted. None unless
-    its source is one of :data:`DEVICE_CLOCKED` and its log times are at hand."""
+def session_device_clock(session: Session, t: np.ndarray,
+                         residual_rms_s: float = 0.0) -> DeviceClock | None:
+    """:func:`device_clock_rate` of a session's time base ``t`` (s, on its device clock, its
+    fit's residuals ``residual_rms_s`` rms) against its host log times; over the longest run
+    when the device restarted. None unless its source is one of :data:`DEVICE_CLOCKED` and
+    its log times are at hand."""
     if session.config.source not in DEVICE_CLOCKED or \
             len(session.log_time_ns) != session.samples or len(t) != session.samples:
         return None
     run = max(session.runs(), key=lambda r: r.stop - r.start, default=slice(0, 0))
-    return device_clock_rate(t[run], session.log_time_ns[run])
+    return device_clock_rate(t[run], session.log_time_ns[run],
+                             time_base_residual_s=residual_rms_s)
 
 
 def session_timebase(session: Session, counter: np.ndarray | None = None) -> Timebase:
