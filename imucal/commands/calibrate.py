@@ -228,6 +228,30 @@ def _temperature_model_at(output: Path | None) -> str | None:
         return "tempcal's"
 
 
+def gyro_scale_sigma(matrix: np.ndarray, matrix_sigma) -> np.ndarray | None:
+    """1σ of the gyro's per-axis scale (the norm of each row of matrix⁻¹, the file's
+    ``gyro.scale``) from the matrix entries' 1σ (``gyro.matrix_sigma``), propagated linearly
+    entry by entry (their covariances are not in the file; session 9 T9-10). None without
+    them."""
+    if matrix_sigma is None:
+        return None
+    sig = np.asarray(matrix_sigma, float).reshape(3, 3)
+    m = np.asarray(matrix, float)
+
+    def scale(x: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.linalg.inv(x), axis=1)
+
+    base = scale(m)
+    var = np.zeros(3)
+    for j in range(3):
+        for k in range(3):
+            h = max(1e-7, 1e-3 * sig[j, k])
+            d = m.copy()
+            d[j, k] += h
+            var += ((scale(d) - base) / h * sig[j, k]) ** 2
+    return np.sqrt(var)
+
+
 def _pm(v: float, s: float | None, fmt: str) -> str:
     return (fmt % v) + ("" if s is None or not np.isfinite(s) else (" ± " + fmt % s))
 
@@ -266,8 +290,10 @@ def _print_table(r, obj: dict) -> None:
                                     math.degrees(r.gyro_bias_sigma[i]), "%.4f") for i in range(3)])
     gs = np.asarray(obj["gyro"]["scale"])
     fitted = "scale" in obj["gyro"]["calibrated"]
-    gt.add_row("scale error, %", *[f"{(v - 1) * 100:.3f}" if fitted else "not calibrated"
-                                   for v in gs])
+    gsig = gyro_scale_sigma(np.asarray(obj["gyro"]["matrix"]), obj["gyro"].get("matrix_sigma"))
+    gt.add_row("scale error, %", *[_pm((v - 1) * 100, None if gsig is None else gsig[i] * 100,
+                                       "%.3f") if fitted else "not calibrated"
+                                   for i, v in enumerate(gs)])
     console.print(gt)
     er = {"none": "not removed (give --latitude)", "vertical": "vertical part removed",
           "full": "removed (vertical and horizontal)"}[r.earth_rate]
