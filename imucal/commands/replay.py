@@ -39,7 +39,10 @@ def replay_cmd(
     if not session.exists():
         raise ImucalError(f"{session} does not exist")
     if not is_session_file(session):
-        raise ImucalError(f"{session} is not a session .mcap; replay reads sessions only")
+        raise ImucalError(f"{session} is not a session .mcap; replay reads sessions only: "
+                          f"write one with `imucal import {session} -o "
+                          f"{session.with_suffix('.mcap').name}` (a flight log or bag), then "
+                          "replay that")
     if not speed > 0:
         raise ImucalError(f"--speed must be a positive number (× real time), not {speed}")
     s = read_session(session)
