@@ -64,7 +64,7 @@ def calibrate(data: ImuData | str | Path, settings: CalibrationSettings | None =
     from imucal.analysis.calibrate import calibrate as run
     from imucal.analysis.calibrate_settings import DEFAULT_CALIBRATION
 
-    s = replace(settings or DEFAULT_CALIBRATION, **options)
+    s = _replace(settings or DEFAULT_CALIBRATION, options, "calibrate")
     return run(_data(data), s)
 
 
@@ -76,7 +76,7 @@ def drift(data: ImuData | str | Path, settings: DriftSettings | None = None,
     from imucal.analysis.drift import drift as run
     from imucal.analysis.drift_settings import DEFAULT_DRIFT
 
-    return run(_data(data), replace(settings or DEFAULT_DRIFT, **options))
+    return run(_data(data), _replace(settings or DEFAULT_DRIFT, options, "drift"))
 
 
 def fuse(data: ImuData | str | Path, method: str | FuseSettings = "complementary", *,
@@ -115,7 +115,42 @@ def tempcal(data: ImuData | str | Path, settings: TempcalSettings | None = None,
     from imucal.analysis.tempcal import tempcal as run
 
     static = None if calibration is None else _calibration(calibration)
-    return run(_data(data), replace(settings or DEFAULT_TEMPCAL, **options), static)
+    return run(_data(data), _replace(settings or DEFAULT_TEMPCAL, options, "tempcal"), static)
+
+
+def _replace(settings: Any, options: dict[str, Any], call: str) -> Any:
+    """``settings`` with ``options`` (its fields) replaced, an unknown name or a value of the
+    wrong kind refused in one line naming the option and what it takes (session 9 T9-10:
+    ``calibrate(path, latitude_deg="50")`` raised a bare TypeError from a comparison)."""
+    from numbers import Real
+
+    from imucal.errors import ImucalError
+
+    known = {f.name: f for f in fields(settings)}
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ImucalError(f"{call} has no option {', '.join(unknown)}; its options: "
+                          f"{', '.join(known)}")
+    for name, value in options.items():
+        ann = str(known[name].type)  # the annotation as written (from __future__ annotations)
+        kinds = {k for k in ("float", "int", "bool", "str") if k in ann.replace("tuple", "")}
+        if value is None and "None" in ann or not kinds or "tuple" in ann or "[" in ann:
+            continue  # None where allowed; containers and other types left to the settings
+        number = bool(kinds & {"float", "int"}) and "str" not in kinds
+        ok = (isinstance(value, Real) and not isinstance(value, bool)) if number else \
+            isinstance(value, bool) if kinds == {"bool"} else \
+            isinstance(value, str) if kinds == {"str"} else True
+        if not ok:
+            kind = ("a number" if number else "True or False" if kinds == {"bool"}
+                    else "a string")
+            raise ImucalError(f"{call}: {name} must be {kind}"
+                              + (" or None" if "None" in ann else "")
+                              + f", not {value!r} ({type(value).__name__})")
+    try:
+        return replace(settings, **options)
+    except TypeError as exc:  # a comparison in a validation: a value of another kind
+        raise ImucalError(f"{call}: an option has a value of the wrong kind ({exc}); give "
+                          "numbers for the numeric options") from None
 
 
 def _data(data: ImuData | str | Path) -> ImuData:
