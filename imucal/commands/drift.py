@@ -124,7 +124,7 @@ def _print(r) -> None:
                  ("noise density, deg/s/√Hz", "white", 180 / math.pi, "%.5f"),
                  ("bias instability, deg/h", "bias_instability", 180 / math.pi * 3600, "%.2f"),
                  ("random walk, deg/s²/√Hz", "random_walk", 180 / math.pi, "%.2e")],
-        "accel": [("mean (bias), mg", "mean", 1e3 / G0, "%.2f"),
+        "accel": [("mean (g+bias), mg", "mean", 1e3 / G0, "%.2f"),
                   ("clipped mean, mg", "clipped_mean", 1e3 / G0, "%.2f"),
                   ("drift trend, mg per h", "trend_per_hour", 1e3 / G0, "%.3f"),
                   ("noise density, µg/√Hz", "white", 1e6 / G0, "%.1f"),
