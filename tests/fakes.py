@@ -21,7 +21,8 @@ class FakeArduino(threading.Thread):
     def __init__(self, raw: np.ndarray, rate_hz: float = 1000.0, fault=None,
                  vanish_after: int | None = None, text: bool = False, who_am_i: int = 0x68,
                  overflow_at: int | None = None, overflow_lost: int = 0,
-                 reset_after: int | None = None, reset_boot_s: float = 0.3):
+                 reset_after: int | None = None, reset_boot_s: float = 0.3,
+                 text_temperature: bool = True):
         """``reset_after``: after sending that many samples the board resets (a brown-out):
         silent for ``reset_boot_s``, then back at its default configuration, not streaming,
         its counter and clock at 0, deaf to commands while it boots."""
@@ -34,6 +35,7 @@ class FakeArduino(threading.Thread):
         self.fault = fault
         self.vanish_after = vanish_after
         self.text = text
+        self.text_temperature = text_temperature
         self.who = who_am_i
         self.overflow_at = overflow_at
         self.overflow_lost = overflow_lost
@@ -90,9 +92,10 @@ class FakeArduino(threading.Thread):
                     continue
                 rows = self.raw[self.sent:self.sent + k]
                 if self.text:
+                    temp = 4 if self.text_temperature else 3  # i2cdevlib's sketch: none
                     out = "".join("a/g:\t" + "\t".join(str(int(v)) for v in
-                                                      (*r[0:3], *r[4:7], r[3])) + "\r\n"
-                                  for r in rows).encode()
+                                                      (*r[0:3], *r[4:7], *r[3:temp]))
+                                  + "\r\n" for r in rows).encode()
                 else:
                     c = np.arange(counter, counter + k, dtype=np.uint32)
                     t = (t_us + np.arange(k) * period_us).astype(np.uint32)

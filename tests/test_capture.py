@@ -569,3 +569,36 @@ def test_guided_multi_position_warns_of_a_partial_model_and_calibrates(tmp_path)
         proc.stderr
     obj = json.loads(run_here("calibrate", out, "--json").stdout)
     assert obj["poses"] == 4 and obj["accel"]["model"] == 3  # bias only, as warned
+
+
+def test_a_text_sketch_without_temperature_records_none(tmp_path):
+    """Session 9 T9-19: a sketch printing six values (i2cdevlib's MPU6050_raw) got a made-up
+    25.00 °C on every sample, which info showed, export wrote and --calibration's temperature
+    model corrected by. The session now says it has none, as an imported log without one."""
+    raw = samples(800, 4)
+    fake = FakeArduino(raw, 500.0, text=True, text_temperature=False)
+    src = SerialTextSource(fake.port, 115200, 2, 250, 500.0)
+    fake.start()
+    path = tmp_path / "six.mcap"
+    cap.record(src, path, stop=lambda: not fake.is_alive() and src.ser.in_waiting == 0)
+    fake.close()
+    s = read_session(path)
+    assert np.array_equal(s.raw[:, [0, 1, 2, 4, 5, 6]], raw[:, [0, 1, 2, 4, 5, 6]])
+    assert s.metadata["imucal.capture"] == {"temperature": "none"}
+    info = json.loads(run_here("info", path, "--json").stdout)
+    assert info["temperature_c"] is None
+    from imucal.io.load import load_imu
+
+    assert load_imu(path).temp is None
+    out = tmp_path / "six.csv"
+    run_here("export", path, "-o", out)
+    assert "temp" not in out.read_text().splitlines()[0].split(",")
+    # a sketch that prints the temperature keeps it
+    fake = FakeArduino(raw, 500.0, text=True)
+    src = SerialTextSource(fake.port, 115200, 2, 250, 500.0)
+    fake.start()
+    seven = tmp_path / "seven.mcap"
+    cap.record(src, seven, stop=lambda: not fake.is_alive() and src.ser.in_waiting == 0)
+    fake.close()
+    assert "imucal.capture" not in read_session(seven).metadata
+    assert load_imu(seven).temp is not None

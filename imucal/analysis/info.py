@@ -18,7 +18,7 @@ from imucal.io.load import SESSION_TOPICS, check_options_apply, is_session_file,
 from imucal.io.output import check_input_file
 from imucal.logs import log_kind
 from imucal.logs.common import SourceSelection
-from imucal.session.model import Session
+from imucal.session.model import Session, without_temperature
 from imucal.session.reader import read_session, truncation_reason
 from imucal.session.schema import REPAIR_METADATA
 
@@ -130,7 +130,7 @@ def _add_counts(info: dict, session: Session, tb) -> None:
     gaps = gaps_from_counter(session.unwrapped_counter())
     rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
     temp: np.ndarray | None = temperature_values(raw)
-    if session.metadata.get("imucal.import", {}).get("temperature") == "none":
+    if without_temperature(session.metadata):
         temp = None
     saturated = 0
     step = 1 << 16

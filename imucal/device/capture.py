@@ -102,6 +102,8 @@ class Recorder:
         self.last_dev: int | None = None
         self.device_before_s = 0.0
         """Device time recorded in the runs before the device's last restart."""
+        self.no_temperature = False
+        """The session is marked as carrying no temperature (a text sketch printing none)."""
         self.seen: np.ndarray = np.zeros(0, _PAIR)
         """The last :data:`SEEN_SAMPLES` samples' (counter, device time): a frame the link
         repeats is one of these; a restarted device's is not."""
@@ -127,6 +129,11 @@ class Recorder:
         steps[restarts] = 1  # a restart drops nothing: the new run counts from its start
         self.stats.dropped += int(np.sum(np.maximum(steps - 1, 0)))
         self.last_counter = int(c[-1])
+        if not ch.temperature and not self.no_temperature:  # (T9-19) marked once, at once
+            from imucal.session.model import CAPTURE_METADATA, NO_TEMPERATURE
+
+            self.writer.add_metadata(CAPTURE_METADATA, {"temperature": NO_TEMPERATURE})
+            self.no_temperature = True
         self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
         self.stats.samples += n
         if self.first_dev is None:
@@ -200,7 +207,7 @@ class Recorder:
             kept_rows = np.cumsum(keep) - 1
             starts = [int(kept_rows[i]) for i in starts]
             ch = Chunk(ch.raw[keep], ch.counter[keep], ch.device_time_us[keep],
-                       ch.log_time_ns[keep], ch.events)
+                       ch.log_time_ns[keep], ch.events, temperature=ch.temperature)
         self._remember(ch)
         return ch, starts
 
@@ -297,7 +304,7 @@ def within_duration(ch: Chunk, first_dev_us: int | None, duration_s: float,
         return ch, False
     k = int(np.argmin(inside))  # device time only grows: the first sample past the end
     return Chunk(ch.raw[:k], ch.counter[:k], ch.device_time_us[:k], ch.log_time_ns[:k],
-                 ch.events), True
+                 ch.events, temperature=ch.temperature), True
 
 
 def _finish(source, rec: Recorder, duration: float | None = None) -> None:

@@ -40,6 +40,9 @@ class Chunk:
     restarts: list[int] = field(default_factory=list)
     """Rows at which the source saw the device restart (a text sketch's own sample number
     begun again): the recorder keeps them as a new run, whatever its clock says."""
+    temperature: bool = True
+    """The samples carry the chip's temperature (False: a text sketch that prints none; their
+    temperature counts are 0, and the recorder marks the session so: session 9 T9-19)."""
 
 
 def _now_ns() -> int:
@@ -332,10 +335,9 @@ class SerialTextSource:
         a = np.array([v for _, v, _s in rows], dtype=np.int64)
         raw[:, 0:3] = a[:, 0:3]
         raw[:, 4:7] = a[:, 3:6]
-        if a.shape[1] == 7:
-            raw[:, 3] = a[:, 6]
-        else:  # no temperature column: 25 °C
-            raw[:, 3] = int(round((25.0 - mpu6050.TEMP_OFFSET_C) * mpu6050.TEMP_SENSITIVITY))
+        temperature = a.shape[1] == 7
+        if temperature:
+            raw[:, 3] = a[:, 6]  # (else 0 counts, no measurement: the session says so)
         counter = np.array([c for c, _, _s in rows], dtype=np.uint64).astype(np.uint32)
         dev = np.array([d for _, _, (d, _w) in rows], dtype=np.uint64)
         log = np.array([w for _, _, (_d, w) in rows], dtype=np.uint64)
@@ -344,7 +346,7 @@ class SerialTextSource:
             self._restarted -= {(int(counter[i]), int(dev[i])) for i in restarts}
             events = [*events, "the sketch restarted (its sample number began again): the "
                       "lines after it are kept as a new run"]
-        return Chunk(raw, counter, dev, log, events, restarts)
+        return Chunk(raw, counter, dev, log, events, restarts, temperature)
 
     def _check(self, index: int, v: tuple[int, ...], stamp: tuple[int, int]
                ) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:

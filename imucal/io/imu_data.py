@@ -16,6 +16,7 @@ from imucal.session.model import (
     continued_counter,
     run_shifts,
     unwrap_counter,
+    without_temperature,
 )
 from imucal.session.schema import ROS_IMU_TOPIC
 
@@ -223,8 +224,8 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         gyro_values = np.broadcast_to(np.float64(np.nan), (len(raw), 3))
         temp = temperature_values(raw)
     temp_c: np.ndarray | None = temp
-    if session.metadata.get("imucal.import", {}).get("temperature") == "none":
-        temp_c = None  # imported from a log without temperature (imucal/logs/import_session.py)
+    if without_temperature(session.metadata):
+        temp_c = None  # a log or a sketch without temperature (imucal/logs/import_session.py)
     saturated = np.empty((len(raw), 6), bool)  # column by column: bool temporaries only
     for j, k in enumerate((0, 1, 2, 4, 5, 6)):
         np.equal(raw[:, k], 32767, out=saturated[:, j])

@@ -18,7 +18,7 @@ from imucal.io.output import check_input_file
 from imucal.logs.common import DEFAULT_SELECTION, SourceSelection
 from imucal.session import records as mcap_records
 from imucal.session import schema as ss
-from imucal.session.model import HOST_STAMPED, SensorConfig, Session
+from imucal.session.model import HOST_STAMPED, SensorConfig, Session, without_temperature
 from imucal.session.reader import read_session
 
 if TYPE_CHECKING:
@@ -216,7 +216,7 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
         raise ImucalError(no_samples_reason(session, path))
     _check_enough(session.samples, path)
     raw, config = session.raw, session.config
-    temperature = session.metadata.get("imucal.import", {}).get("temperature") != "none"
+    temperature = not without_temperature(session.metadata)
     counter, device_time_us = session.unwrapped_counter(), session.device_time_us
     # a device that restarted: its runs joined on the host's clock, which is let go below
     tb = session_timebase(session, counter) if session.restarts else None

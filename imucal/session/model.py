@@ -73,6 +73,20 @@ class SensorConfig:
         return mpu6050.gyro_scale(self.gyro_range_dps)
 
 
+CAPTURE_METADATA = "imucal.capture"
+"""Metadata record a capture adds when its samples carry no temperature (a text sketch printing
+six values): ``{"temperature": "none"}`` (docs/session-format.md)."""
+NO_TEMPERATURE = "none"
+
+
+def without_temperature(metadata: dict[str, dict[str, str]]) -> bool:
+    """Whether a session's samples carry no temperature: imported from a log without one
+    (``imucal.import``) or captured from a sketch that prints none (``imucal.capture``); their
+    temperature counts are then not a measurement (session 9 T9-19)."""
+    return any(metadata.get(name, {}).get("temperature") == NO_TEMPERATURE
+               for name in ("imucal.import", CAPTURE_METADATA))
+
+
 @dataclass
 class Truth:
     """Ground truth per sample (simulated sessions): counter, attitude q (N×4, scalar first,
