@@ -108,9 +108,10 @@ def _others(n: int, rate: float, t: Any, gyro: Any, accel: Any, q0: Any) -> None
     offline_vqf.warm_up(gyro, accel, 1.0 / rate)  # fuse --method vqf-offline (no vqf needed)
     offline_bias.rest_mask(gyro, accel, rate)
     preflight.preflight_loop(gyro, accel, t, q0)
-    # calibration: the moves' integration, the still intervals' clipped means
+    # calibration: the moves' integration (and its Jacobian), the still intervals' clipped means
     starts = np.array([0, n // 3], np.int64)
     integration.integrate_segments(gyro, t, starts, starts + n // 6)
+    integration.integrate_segments_jacobian(gyro, t, starts, starts + n // 6, np.eye(3))
     clipped_stats.clipped_window_means(accel, clipped_stats.ClipSettings())
     clipped_stats.column_mean_std(accel)
     # drift: the Allan sums of one sensor (three columns, as drift passes them) and of six

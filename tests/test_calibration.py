@@ -236,6 +236,90 @@ def test_gyro_integration_twin_equals_the_kernel():
         assert np.array_equal(integrate_segments(rates, t, starts, ends), compiled)
 
 
+def _finite_difference_rotation(rates, t, starts, ends, m):
+    """The central difference of each segment's rotation R(M) with respect to M's entries,
+    as the small rotation δθ with dR = [δθ]×R (what integrate_segments_jacobian gives)."""
+    from imucal.algo import quaternion as quat
+
+    def rot(p):
+        return quat.to_matrix(integrate_segments(rates @ p.reshape(3, 3).T, t, starts, ends))
+
+    r0 = rot(m.ravel())
+    out = np.empty((len(starts), 3, 9))
+    for k in range(9):
+        e = np.zeros(9)
+        e[k] = 1e-6
+        skew = (rot(m.ravel() + e) - rot(m.ravel() - e)) / 2e-6 @ np.swapaxes(r0, 1, 2)
+        out[:, :, k] = np.stack([skew[:, 2, 1], skew[:, 0, 2], skew[:, 1, 0]], -1)
+    return out
+
+
+def test_gyro_integration_jacobian_equals_finite_differences():
+    """The analytic derivative of the segments' rotations with respect to M (the gyro fit's
+    Jacobian) against central differences of integrate_segments — the compiled kernel and the
+    vectorised twin a short recording runs, on fast turns (up to 0.05 rad a step), empty,
+    one-step and overlapping segments — and the rotations it returns against
+    integrate_segments."""
+    from imucal._numba import plain_below
+    from imucal.algo.integration import integrate_segments_jacobian
+
+    rng = np.random.default_rng(5)
+    rates = rng.normal(0, 3, (5000, 3))
+    t = np.cumsum(rng.uniform(0.004, 0.006, 5000))
+    starts = np.array([0, 10, 1000, 4999, 7, 7, 2500, 3])
+    ends = np.array([3, 900, 4999, 4999, 8, 7, 3777, 1029])
+    m = np.eye(3) + rng.normal(0, 0.02, (3, 3))
+    fd = _finite_difference_rotation(rates, t, starts, ends, m)
+    q, d = integrate_segments_jacobian(rates, t, starts, ends, m)
+    with plain_below(len(rates)):
+        q_plain, d_plain = integrate_segments_jacobian(rates, t, starts, ends, m)
+    assert np.abs(fd).max() > 0.5  # the long segments turn M's error into large rotations
+    assert np.allclose(d, fd, rtol=0, atol=3e-8) and np.allclose(d_plain, fd, rtol=0, atol=3e-8)
+    assert np.allclose(d_plain, d, rtol=0, atol=1e-13)
+    assert np.array_equal(d[3], np.zeros((3, 9))) and np.array_equal(d_plain[5], np.zeros((3, 9)))
+    ref = integrate_segments(rates @ m.T, t, starts, ends)
+    assert np.allclose(q, ref, atol=1e-13) and np.allclose(q_plain, ref, atol=1e-13)
+
+
+def test_gyro_fit_jacobian_equals_finite_differences():
+    """The rotation fit's analytic Jacobians — of the predicted up vectors and of the closed
+    turns' closures — against the central differences the fit took before, at an M off the
+    identity, on a Ferraris-like session with three full turns; and the Gauss–Newton fit with
+    each gives the same M, far within its 1σ."""
+    from imucal.algo import gyro_calibration as gc
+    from imucal.algo.integration import integrate_segments_jacobian
+
+    g, t, b, trans, u0, u1, _, turned = _ferraris_like(1)
+    ub, tt, s, e = gc.move_samples(g, t, b, trans)
+    u0, u1 = np.asarray(u0), np.asarray(u1)
+    p = (np.eye(3) + np.random.default_rng(2).normal(0, 0.01, (3, 3))).ravel()
+
+    def up(x):
+        return (gc._predict(x.reshape(3, 3), ub, tt, s, e, u0) - u1).ravel()
+
+    def clos(x):
+        return gc._closure(gc._integrate(x.reshape(3, 3), ub, tt, s[turned], e[turned]),
+                           u0[turned])
+
+    q, d = integrate_segments_jacobian(ub, tt, s, e, p.reshape(3, 3))
+    j_up, j_clos = gc._up_jacobian(q, d, u0), gc._closure_jacobian(q[turned], d[turned],
+                                                                  u0[turned])
+    fd_up, fd_clos = gc._jacobian(up, p, 3 * len(s)), gc._jacobian(clos, p, len(turned))
+    assert np.abs(fd_up).max() > 0.5 and np.abs(fd_clos).max() > 1.0
+    assert np.allclose(j_up, fd_up, rtol=0, atol=3e-8)
+    assert np.allclose(j_clos, fd_clos, rtol=0, atol=3e-8)
+    p_fd, r_fd, h_fd, _ = gc._gauss_newton(up, np.eye(3).ravel(), 30)
+    p_an, r_an, h_an, _ = gc._gauss_newton(
+        up, np.eye(3).ravel(), 30,
+        lambda x: gc._up_jacobian(*integrate_segments_jacobian(ub, tt, s, e, x.reshape(3, 3)),
+                                  u0))
+    def sigma(r, h):
+        return np.sqrt(np.diag((r @ r) / (2 * len(s) - 9) * np.linalg.inv(h)))
+
+    assert np.all(np.abs(p_an - p_fd) < 1e-6 * sigma(r_an, h_an))
+    assert np.allclose(sigma(r_an, h_an), sigma(r_fd, h_fd), rtol=1e-6, atol=0)
+
+
 def test_cramer_rao_bound_is_reached():
     rng = np.random.default_rng(7)
     b, s, a = np.array([0.3, -0.2, 0.5]), np.array([1.02, 0.98, 1.01]), np.array([0.01, -0.005, 0.008])

@@ -18,7 +18,7 @@ from imucal.algo import quaternion as quat
 from imucal.algo.clipped_stats import DEFAULT_CLIP, ClipSettings, clipped_mean
 from imucal.algo.f_distribution import f_survival
 from imucal.algo.gravity import EARTH_RATE
-from imucal.algo.integration import integrate_segments
+from imucal.algo.integration import integrate_segments, integrate_segments_jacobian
 
 
 def earth_rate_sensor(up: np.ndarray, latitude_deg: float,
@@ -390,6 +390,37 @@ def _integrate(m: np.ndarray, unbiased: np.ndarray, t: np.ndarray, starts, ends)
     return integrate_segments(apply_matrix(m, unbiased), t, starts, ends)
 
 
+def _up_jacobian(q: np.ndarray, d: np.ndarray, up0: np.ndarray) -> np.ndarray:
+    """Jacobian (3·S × 9, rows move by move as the up residual ravels) of each move's
+    predicted end up Rᵀ·up0 with respect to M, from the moves' rotations ``q`` and their
+    derivatives ``d`` (:func:`integrate_segments_jacobian`: R → exp([δθ]×)·R): the predicted
+    up moves by Rᵀ(up0 × δθ)."""
+    u = up0[:, :, None]
+    cross = np.stack([u[:, 1] * d[:, 2] - u[:, 2] * d[:, 1],
+                      u[:, 2] * d[:, 0] - u[:, 0] * d[:, 2],
+                      u[:, 0] * d[:, 1] - u[:, 1] * d[:, 0]], axis=1)  # S×3×9
+    out = quat.rotate_inverse(q[:, None, :], np.swapaxes(cross, 1, 2))  # S×9×3
+    return np.swapaxes(out, 1, 2).reshape(-1, 9)
+
+
+def _closure_jacobian(q: np.ndarray, d: np.ndarray, up0: np.ndarray) -> np.ndarray:
+    """Jacobian (S × 9) of :func:`_closure` with respect to M: the rotation vector φ of R
+    moves by J_l⁻¹(φ)·δθ, J_l⁻¹ = I − ½[φ]× + (1/θ² − cot(θ/2)/(2θ))·[φ]×², and the closure
+    is its component along the unit up."""
+    u = up0 / np.linalg.norm(up0, axis=1, keepdims=True)
+    phi = quat.to_rotvec(q)
+    th2 = (phi * phi).sum(axis=1)
+    th = np.sqrt(th2)
+    small = th < 1e-2
+    safe = np.where(small, 1.0, th)
+    c = np.where(small, 1.0 / 12.0 + th2 / 720.0 + th2 * th2 / 30240.0,
+                 1.0 / (safe * safe) - 1.0 / (2.0 * safe * np.tan(0.5 * safe)))
+    # uᵀJ_l⁻¹ = u − ½ uᵀ[φ]× + c·uᵀ[φ]×², with uᵀ[φ]× = (u × φ)ᵀ and uᵀ[φ]×² = ((u × φ) × φ)ᵀ
+    uxp = np.cross(u, phi)
+    row = u - 0.5 * uxp + c[:, None] * np.cross(uxp, phi)
+    return np.einsum("sa,sab->sb", row, d)
+
+
 def _closure(q: np.ndarray, up0: np.ndarray) -> np.ndarray:
     """Rotation about the start pose's up left by each move's rotation q (a closed turn:
     k·360° less this), rad."""
@@ -455,8 +486,10 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
 
     ``transitions``: (start, end) sample indices of each move (end of one still interval to the
     start of the next); ``up0``/``up1``: the up vectors before and after each move. Gauss–Newton
-    with a central-difference Jacobian; 1σ from σ̂²(JᵀJ)⁻¹, σ̂² over 2 equations per move (the
-    up mismatch of two unit vectors has no component along them).
+    with the analytic Jacobian (:func:`integrate_segments_jacobian`: one pass over the moves
+    per iteration, where a central difference integrated them 18 times); 1σ from σ̂²(JᵀJ)⁻¹,
+    σ̂² over 2 equations per move (the up mismatch of two unit vectors has no component along
+    them).
 
     ``rest`` (:class:`RestReadings`): over each move the gyro's rest readings before and after
     it are taken off (a straight line in time) instead of ``bias``.
@@ -482,7 +515,15 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
     def clos(q):  # each closed turn's closure at k·360°, rad
         return _closure(_integrate(q.reshape(3, 3), unbiased, t, cs, ce), cu)
 
-    p, r, h, rms0 = _gauss_newton(resid_up, np.eye(3).ravel(), max_iter)
+    def jac_up(p):
+        q, d = integrate_segments_jacobian(unbiased, t, starts, ends, p.reshape(3, 3))
+        return _up_jacobian(q, d, up0)
+
+    def jac_clos(p):
+        q, d = integrate_segments_jacobian(unbiased, t, cs, ce, p.reshape(3, 3))
+        return _closure_jacobian(q, d, cu)
+
+    p, r, h, rms0 = _gauss_newton(resid_up, np.eye(3).ravel(), max_iter, jac_up)
     dof = max(2 * n_moves - 9, 1)
     closure = closure_sigma = None
     if sel.any():
@@ -492,7 +533,12 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
         def resid(q):
             return np.concatenate([resid_up(q), weight * clos(q)])
 
-        p, r, h, _ = _gauss_newton(resid, p, max_iter)
+        def jac(q):
+            qq, d = integrate_segments_jacobian(unbiased, t, starts, ends, q.reshape(3, 3))
+            return np.concatenate([_up_jacobian(qq, d, up0),
+                                   weight * _closure_jacobian(qq[sel], d[sel], cu)])
+
+        p, r, h, _ = _gauss_newton(resid, p, max_iter, jac)
         dof = max(2 * n_moves + int(sel.sum()) - 9, 1)
     try:
         cov = (r @ r) / dof * np.linalg.inv(h)
@@ -503,22 +549,23 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
     if sel.any():
         closure = clos(p)
         if cov is not None:
-            jc = _jacobian(clos, p, len(closure))
+            jc = jac_clos(p)
             closure_sigma = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", jc, cov, jc), 0, None))
         r = r[:3 * n_moves]
     return GyroRotationFit(p.reshape(3, 3), sigma, float(np.sqrt(np.mean(r * r))), rms0,
                            n_moves, closure, closure_sigma)
 
 
-def _gauss_newton(resid, p: np.ndarray, max_iter: int):
+def _gauss_newton(resid, p: np.ndarray, max_iter: int, jacobian=None):
     """Levenberg–Marquardt-damped Gauss–Newton on ``resid`` from ``p``: (p, r, JᵀJ, RMS of
-    the residual at the start)."""
+    the residual at the start). ``jacobian(p)``: resid's Jacobian at p (without it, central
+    differences, :func:`_jacobian`)."""
     r = resid(p)
     rms0 = float(np.sqrt(np.mean(r * r)))
     lam = 1e-6
     h = np.eye(len(p))
     for _ in range(max_iter):
-        jac = _jacobian(resid, p, len(r))
+        jac = _jacobian(resid, p, len(r)) if jacobian is None else jacobian(p)
         h = jac.T @ jac
         step = np.linalg.solve(h + lam * np.diag(np.diag(h)), -jac.T @ r)
         r_new = resid(p + step)
