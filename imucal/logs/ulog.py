@@ -153,10 +153,21 @@ class Scan:
         """(topic, instance, type byte) when the message where the sequence breaks is, by its
         id and size, a data message of a subscription (its type byte damaged)."""
         bounds = sorted({x for x in starts if x < self.size}) + [self.size]
+        counts, sizes = self.counts, self.sizes
         for start, end in zip(bounds[:-1], bounds[1:], strict=True):
             pos = start
             while pos + 3 <= end:
                 size, kind = data[pos] | data[pos + 1] << 8, data[pos + 2]
+                if kind == 0x44 and size >= 2 and pos + 3 + size <= end:
+                    # a whole data message, the bulk of a log: what the branches below do
+                    # with it, without their tests (one walk over a small log is ≈ 45 ms)
+                    self.before_data = False
+                    mid = data[pos + 3] | data[pos + 4] << 8
+                    counts[mid] = counts.get(mid, 0) + 1
+                    if mid not in sizes:
+                        sizes[mid] = size
+                    pos += 3 + size
+                    continue
                 if (kind not in MESSAGE_TYPES or kind in (0x4C, 0x46)
                         and self._not_a(data, pos, kind)) and \
                         (sub := self._data_message(data, pos, kind, size)) is not None and \
