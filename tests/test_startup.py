@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, SHARED_DATA
 
 FLIGHT = ROOT / "sample_logs" / "flight.mcap"
 
@@ -224,6 +224,30 @@ _IMPORTS_AFTER = ("import sys, os\nif os.environ.get('IMUCAL_JIT'):\n    import 
                   "print(sorted(m for m in ('numba', 'llvmlite', 'scipy', 'pandas') if m in "
                   "sys.modules), file=sys.stderr)")
 """A command run, then the heavy modules it loaded printed on stderr."""
+
+
+_MODULES_AFTER = ("import sys, json\nfrom imucal.cli import main\nmodule = sys.argv[-1]\n"
+                  "sys.argv = ['imucal', *sys.argv[1:-1]]\ntry:\n    main()\n"
+                  "except SystemExit:\n    pass\n"
+                  "print(json.dumps(module in sys.modules), file=sys.stderr)")
+"""A command run (the arguments but the last), then whether the module the last names is
+loaded, on stderr."""
+
+
+@pytest.mark.parametrize("args", [
+    ["info", "{ulog}"], ["info", str(FLIGHT)], ["fuse", str(FLIGHT)], ["fuse", "{ulog}"],
+    ["calibrate", str(ROOT / "sample_logs" / "multi_position.mcap"), "-o", "{tmp}/c.json"]])
+def test_short_commands_leave_numpy_ma_unloaded(tmp_path, args):
+    """info, fuse and calibrate of the sample logs never import numpy.ma (≈ 14 ms CPU of a
+    0.4 s info): np.median and np.unique import it at their first call, so these commands take
+    medians with imucal.algo.median (np.median's values to the bit, tests/test_median.py)."""
+    ulog = SHARED_DATA / "flight_logs" / "sample_log_small.ulg"
+    if "{ulog}" in args and not ulog.exists():
+        pytest.skip("../shared/data not present")
+    argv = [a.format(ulog=ulog, tmp=tmp_path) for a in args]
+    proc = subprocess.run([sys.executable, "-c", _MODULES_AFTER, *argv, "numpy.ma"],
+                          capture_output=True, text=True, timeout=300, check=True)
+    assert proc.stderr.strip().splitlines()[-1] == "false", proc.stderr
 
 
 _WARMUP_COVERAGE = """

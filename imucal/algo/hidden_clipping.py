@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imucal.algo.median import median
+
 NEAR_RANGE_FRACTION = 0.10
 """A sample within this fraction of the full-scale range counts as near it."""
 WINDOW_S = 0.5
@@ -116,6 +118,6 @@ def hidden_clipping(accel: np.ndarray, gyro: np.ndarray | None, rate_hz: float,
         quiet = changes < QUIET_G
         shaking = (changes > VIBRATING_G) | (~quiet & steady)
         if quiet.sum() >= MIN_WINDOWS and shaking.sum() >= MIN_WINDOWS:
-            rest = float(np.median(mags[quiet]))
-            vib = float(np.median(mags[shaking]))
+            rest = float(median(mags[quiet]))
+            vib = float(median(mags[shaking]))
     return HiddenClipping(near, rest, vib)

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imucal.algo.median import median
+
 PARAMS = ("bias_x", "bias_y", "bias_z", "scale_x", "scale_y", "scale_z",
           "alpha_yz", "alpha_zy", "alpha_zx")
 _TRI = ((1, 0), (2, 0), (2, 1))  # positions of α_yz, α_zy, α_zx in L
@@ -204,7 +206,7 @@ def fit(
 
     if start is None:
         norms = np.linalg.norm(x, axis=1)
-        if abs(np.median(norms) / gravity - 1) < 0.2:
+        if abs(median(norms) / gravity - 1) < 0.2:
             p = np.array([0, 0, 0, 1, 1, 1, 0, 0, 0], float)
         else:
             b0, m0 = ellipsoid_fit(x, gravity)

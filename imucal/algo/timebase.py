@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imucal.algo.median import median
+
 
 @dataclass
 class Timebase:
@@ -49,7 +51,7 @@ def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray,
     else:
         slope = float("nan")
     if not np.isfinite(slope) or slope <= 0:
-        return Timebase(y, float(np.median(np.diff(y))) if n > 1 else float("nan"), 0.0, False)
+        return Timebase(y, float(median(np.diff(y))) if n > 1 else float("nan"), 0.0, False)
     dx *= slope  # resid = y − (ym + slope·(x − xm)), without further N-sample arrays
     dx += ym
     np.subtract(y, dx, out=dx)
@@ -89,7 +91,7 @@ def _floor_period(x: np.ndarray, y: np.ndarray, period_s: float, w: int) -> floa
     for _ in range(3):
         b, a = np.polyfit(xs[keep], rs[keep], 1)
         dev = np.abs(rs - (a + b * xs))
-        keep = dev <= 3.0 * float(np.median(dev[keep])) + 1e-9
+        keep = dev <= 3.0 * float(median(dev[keep])) + 1e-9
         if keep.sum() < 4:
             return period_s
     out = period_s + float(b)
@@ -119,7 +121,7 @@ def fit_arrival_floor(x: np.ndarray, y: np.ndarray, period_s: float) -> Timebase
     floor = minimum_filter1d(z, size=w, mode="nearest", origin=-(w // 2))
     t = floor + period_s * x
     delay = y - t
-    if float(np.median(delay)) > ARRIVAL_MAX_LATENCY_S:
+    if float(median(delay)) > ARRIVAL_MAX_LATENCY_S:
         return None
     steps = np.maximum(np.diff(t), 1e-6)
     t = np.concatenate(([0.0], np.cumsum(steps)))
@@ -169,7 +171,7 @@ def fit_runs(counter: np.ndarray, device_time_us: np.ndarray, host_time_ns: np.n
             shift = 0.0
         else:
             tail, last, prev_period = prev
-            gap_host = float(np.median(host[a:a + k] - local[:k])) - float(np.median(tail))
+            gap_host = float(median(host[a:a + k] - local[:k])) - float(median(tail))
             one = np.nanmax([prev_period, period, 0.0]) or 1e-6
             shift = max(gap_host, last + one)
         t[a:b] = local + shift
@@ -354,13 +356,13 @@ def rate_changes(t: np.ndarray) -> list[RateChange]:
     nb = d.size // b
     if nb < RATE_CHANGE_MIN_BLOCKS:
         return []
-    period = float(np.median(d))
+    period = float(median(d))
     if not period > 0:
         return []
     parts = [d[:nb * b].reshape(nb, b)]
     if d.size > nb * b and d.size - nb * b >= b // 2:  # the tail's partial block counts too
         parts.append(d[nb * b:][None, :])
-    off = np.concatenate([_off_rate(x, np.median(x, axis=1), period) for x in parts])
+    off = np.concatenate([_off_rate(x, median(x, axis=1), period) for x in parts])
     off |= _off_slightly(parts, period)
     edges = np.diff(np.concatenate([[0], off.astype(np.int8), [0]]))
     runs = [(a, z) for a, z in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1),
@@ -371,17 +373,17 @@ def rate_changes(t: np.ndarray) -> list[RateChange]:
     for a, z in runs:
         rest[a * b:z * b] = False
     if rest.any():  # the recording's rate: its median outside the changes
-        period = float(np.median(d[rest]))
+        period = float(median(d[rest]))
     out = []
     for a, z in runs:
         lo, hi = a * b, min(z * b, d.size)
-        other = float(np.median(d[lo:hi]))
+        other = float(median(d[lo:hi]))
         # each edge between the stretch and the block beside it (its own median: a smaller
         # change may be measured from the other side of the recording's median step)
         start = lo if a == 0 else _edge(d, max(0, lo - b), min(d.size, lo + b),
-                                        float(np.median(d[lo - b:lo])), other)
+                                        float(median(d[lo - b:lo])), other)
         stop = hi if hi >= d.size else _edge(d, max(0, hi - b), min(d.size, hi + b), other,
-                                             float(np.median(d[hi:hi + b])))
+                                             float(median(d[hi:hi + b])))
         out.append(RateChange(int(start), int(stop), period, other))
     return out
 
@@ -425,7 +427,7 @@ def _most_common(v: np.ndarray, within: float, period: float) -> float:
             - np.searchsorted(x, x * (1 - within), side="left"))
     best = np.flatnonzero(near == near.max())
     c = x[best[np.argmin(np.abs(x[best] - period))]]
-    return float(np.median(x[np.abs(x - c) <= within * c]))
+    return float(median(x[np.abs(x - c) <= within * c]))
 
 
 def _off_rate(blocks: np.ndarray, med: np.ndarray, period: float) -> np.ndarray:

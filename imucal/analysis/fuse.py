@@ -53,6 +53,7 @@ from imucal.algo.attitude.quaternion_filter import (
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, start_in_motion, tilt_quaternion
 from imucal.algo.attitude.vqf_wrapper import fill_holes, vqf_run
+from imucal.algo.median import median
 from imucal.analysis.board_check import (
     CALIBRATED_BIAS_LIMIT_DPS,
     calibrated_bias_warning,
@@ -539,7 +540,7 @@ def smoother_holes(t: np.ndarray, rate_hz: float, short_s: float = math.inf,
         k = k[(span[at] < short_s) | (span[at - 1] < short_s)]
     if not len(k):
         return None
-    periods = np.maximum(np.rint(dt[k] / float(np.median(dt))), 1).astype(np.int64)
+    periods = np.maximum(np.rint(dt[k] / float(median(dt))), 1).astype(np.int64)
     extra = np.zeros(len(t), np.int64)
     extra[k + 1] = periods - 1
     return k + 1, periods, np.arange(len(t)) + np.cumsum(extra)
@@ -1130,7 +1131,7 @@ def inflight_drift(q: np.ndarray, gyro: np.ndarray, t: np.ndarray, window_s: flo
     temporaries are a chunk's, not ≈ 300 B per sample (issue 19 item 5)."""
     dt = np.maximum(np.diff(t), 1e-9)
     tm = t[1:]
-    rate = 1.0 / float(np.median(dt))
+    rate = 1.0 / float(median(dt))
     w = max(1, int(round(window_s * rate)))
     n = len(dt)
     m = n // w

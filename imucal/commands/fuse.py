@@ -253,7 +253,9 @@ def _bias_rows(n: int, max_points: int = 200) -> np.ndarray:
     """The samples at which --json gives the bias and its σ: evenly spread, the first and the
     last sample included, at most ``max_points`` (the last appended to a ceil(n/max)-step
     grid made max + 1, session 4 T3)."""
-    return np.unique(np.linspace(0, n - 1, min(n, max_points)).round().astype(int))
+    rows = np.linspace(0, n - 1, min(n, max_points)).round().astype(int)  # non-decreasing
+    # np.unique of it, without the import of numpy.ma np.unique makes (≈ 14 ms, issue 19 item 3)
+    return rows[np.concatenate([[True], rows[1:] != rows[:-1]])] if len(rows) else rows
 
 
 def _bias_json(t: np.ndarray, bias, sigma, rows: np.ndarray | None = None) -> dict | None:

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from imucal._memory import release
+from imucal.algo.median import median
 from imucal.algo.timebase import Timebase, fit_timebase
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
@@ -313,7 +314,7 @@ def config_doubt(session: Session) -> str | None:
     a = np.linalg.norm(raw[:, 0:3].astype(np.float64), axis=1) * (cfg.accel_scale / mpu6050.G0)
     w = np.linalg.norm(raw[:, 4:7].astype(np.float64), axis=1) * cfg.gyro_scale
     still = w < STILL_GYRO_RAD_S
-    g = float(np.median(a[still] if still.sum() >= 10 else a))
+    g = float(median(a[still] if still.sum() >= 10 else a))
     lo, hi = GRAVITY_BAND_G
     if lo <= g <= hi or g == 0.0:
         return None
@@ -411,7 +412,7 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
                 f"{path}: {name} reaches {peak:.4g} {unit}, beyond anything an MPU-6050 "
                 f"measures (±{ACCEL_LIMIT_G / 2:g} g, ±{GYRO_LIMIT_DPS / 2:g} deg/s): check "
                 f"{opt} and the ranges")
-    norm = float(np.median(np.linalg.norm(data.accel, axis=1))) / G0
+    norm = float(median(np.linalg.norm(data.accel, axis=1))) / G0
     if not 0.3 <= norm <= 3.0:
         hint = (f"--accel-range {u.accel_range}" if u.accel_unit == "counts"
                 else f"--accel-unit {u.accel_unit}")

@@ -17,6 +17,7 @@ from typing import TypedDict
 import numpy as np
 
 from imucal.algo import quaternion as quat
+from imucal.algo.median import median
 from imucal.errors import ImucalError
 
 FRD_TO_SENSOR = np.array([1.0, -1.0, -1.0])
@@ -266,7 +267,7 @@ def rate_and_gaps(t_s: np.ndarray) -> tuple[float, np.ndarray]:
     if t_s.size < 2:
         return 0.0, np.zeros((0, 2), np.int64)
     dt = np.diff(t_s)
-    period = float(np.median(dt))
+    period = float(median(dt))
     if not period > 0:
         return 0.0, np.zeros((0, 2), np.int64)
     idx = np.flatnonzero(dt > GAP_FACTOR * period)
@@ -416,7 +417,7 @@ def out_of_sequence(t: np.ndarray) -> np.ndarray:
     k = np.flatnonzero(~bad)
     if k.size >= 3:
         d = np.diff(t[k])
-        jump = max(EDGE_JUMP_S, EDGE_JUMP_PERIODS * float(np.median(d)))
+        jump = max(EDGE_JUMP_S, EDGE_JUMP_PERIODS * float(median(d)))
         if d[0] > jump:
             bad[k[0]] = True
         if d[-1] > jump:

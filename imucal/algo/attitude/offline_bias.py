@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imucal._numba import njit
+from imucal.algo.median import median
 
 
 @njit(cache=True, nogil=True)
@@ -330,7 +331,7 @@ def holds_one_rate(gyro: np.ndarray, m: int, rate_hz: float | None = None,
     lag = min(max(1, math.ceil(CORRELATION_S * (rate_hz if rate_hz else float(m)) / block)),
               (k - 1) // 2)
     d2 = bm[2 * lag:] - 2.0 * bm[lag:k - lag] + bm[:k - 2 * lag]
-    sigma2 = np.median(np.square(d2), axis=0) / (6.0 * 0.4549)
+    sigma2 = median(np.square(d2), axis=0) / (6.0 * 0.4549)
     edges = [0, k // 3, 2 * k // 3, k]
     thirds = np.array([bm[edges[i]:edges[i + 1]].mean(axis=0) for i in range(3)])
     shortest = min(edges[i + 1] - edges[i] for i in range(3)) / lag
