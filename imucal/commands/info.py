@@ -173,7 +173,8 @@ the topic (what --topic takes) and the values --imu and the choice between sourc
 never cut (session 5, N5: at 80 columns the topic read "sensor…")."""
 
 
-def _print_sources(log: dict) -> None:
+def _source_rows(log: dict) -> list[dict]:
+    """The sources table's cells, a dict (column → text) per source."""
     chosen = log["source"]
     rows = []
     for s in log["sources"]:
@@ -183,20 +184,34 @@ def _print_sources(log: dict) -> None:
             str(s["samples"]), "-" if s["rate_hz"] is None else f"{s['rate_hz']:.1f}",
             f"{s['duration_s']:.2f}", str(s["gaps"]), "yes" if s["temperature"] else "no",
             s["device_id"] or "-"), strict=True)))
+    return rows
+
+
+def _print_sources(log: dict) -> None:
+    rows = _source_rows(log)
     columns = list(SOURCE_COLUMNS)
-    t = _sources_table(columns, rows)
     for col in DROPPED_FIRST:
-        if _narrowest(t) <= console.width:
+        if _drawn_width(columns, rows) <= console.width:
             break
         columns.remove(col)
-        t = _sources_table(columns, rows)
-    if _narrowest(t) > console.width:  # narrower still: the other columns fold, the topic not
-        t = _sources_table(columns, rows, fold=True)
-    console.print(t)
+    # narrower still: the other columns fold, the topic not
+    console.print(_sources_table(columns, rows, fold=_drawn_width(columns, rows) > console.width))
     if len(columns) < len(SOURCE_COLUMNS):
         left = [c for c in SOURCE_COLUMNS if c not in columns]
         console.print(f"(left out at this width: {'; '.join(left)}; `--json` has them)",
                       soft_wrap=False)
+
+
+def _drawn_width(columns: list[str], rows: list[dict]) -> int:
+    """The width :func:`_sources_table` of whole cells draws at, counted: each column as wide
+    as its widest value or header (in terminal cells; ``min_width`` counts characters), a
+    space either side, and the box's n + 1 lines. :func:`_narrowest` of the drawn table gives
+    the same (tests/test_info_table.py), at ≈ 6 ms a drawing, four of them in an ``info`` of a
+    flight log (issue 19 item 3: info ≤ 0.4 s)."""
+    from rich.cells import cell_len
+
+    return sum(max(max(len(v), cell_len(v)) for v in [c, *(r[c] for r in rows)]) + 3
+               for c in columns) + 1
 
 
 def _narrowest(t: Table) -> int:
