@@ -566,19 +566,44 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     seg = min(len(x), int(60.0 * fs_d))
     f, px = signal.welch(x, fs=fs_d, nperseg=seg, axis=0)
     del x
-    # the rate in frame I, a block at a time, less its part about the vertical m: it turns
-    # frame I, no tilt
-    w_h = np.empty((n, 3))
-    for a, z, qb in strapdown_blocks(gyro, t, q0, bias):
-        w_i = kernels.rotate(qb, gyro[a:z] - (bias(a, z) if callable(bias)
-                                              else bias[a:z] if np.ndim(bias) == 2 else bias))
-        p_m = np.einsum("nj,j->n", w_i, m)
-        for c in range(3):
-            w_i[:, c] -= p_m * m[c]
-        w_h[a:z] = w_i
-    _, pg = signal.welch(_decimate(w_h, r), fs=fs_d, nperseg=seg, axis=0)
-    del w_h
+    _, pg = signal.welch(_horizontal_rate_decimated(gyro, t, bias, m, r), fs=fs_d, nperseg=seg,
+                         axis=0)
     return _weight(f, px, pg, tau_s, gyro_scale_sigma, bias_sq, bias_time_s)
+
+
+def _horizontal_rate_decimated(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray | Rows,
+                               m: np.ndarray, r: int) -> np.ndarray:
+    """:func:`_decimate` of the rate in frame I less its part about the vertical m (it turns
+    frame I, no tilt), for :func:`blend_weight`. Made a column at a time, one strapdown pass
+    (a block at a time) per column, each column decimated alone into the decimated array's
+    column: one N-long column and the decimation's two beside it at a time, not the N×3 rate
+    and them (memory, issue 19 item 5: this was the smoother's peak, 144 of the 190 bytes a
+    sample at 1 h of 1 kHz); every value is the one the whole N×3 rate gave, to the bit."""
+    n = len(t)
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+
+    def rates(cols):  # yields (a, z, the horizontal rate's rows a … z−1 in the columns cols)
+        for a, z, qb in strapdown_blocks(gyro, t, q0, bias):
+            w_i = kernels.rotate(qb, gyro[a:z] - (bias(a, z) if callable(bias)
+                                                  else bias[a:z] if np.ndim(bias) == 2
+                                                  else bias))
+            p_m = np.einsum("nj,j->n", w_i, m)
+            for c in cols:
+                w_i[:, c] -= p_m * m[c]
+            yield a, z, w_i
+
+    if r <= 1:  # not decimated: the rate itself (_decimate returns it as it is)
+        w_h = np.empty((n, 3))
+        for a, z, w_i in rates(range(3)):
+            w_h[a:z] = w_i
+        return w_h
+    out = np.empty((3, len(range(0, n, r)))).T  # _decimate's layout (column-major)
+    col = np.empty((n, 1))
+    for c in range(3):
+        for a, z, w_i in rates((c,)):
+            col[a:z, 0] = w_i[:, c]
+        out[:, c] = _decimate(col, r)[:, 0]
+    return out
 
 
 def blend_weight_whole(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: float,
