@@ -743,3 +743,42 @@ def test_ros1_bag_reads_too(tmp_path):
     assert d.n == n and d.rate_hz == pytest.approx(100)
     assert np.allclose(d.gyro[:, 0], 0.1 * np.arange(n)) and np.all(d.accel[:, 2] == 9.8)
     assert d.log_reference_q is None  # orientation_covariance[0] = −1: no orientation
+
+
+def test_mcap_topics_equal_the_mcap_librarys(tmp_path):
+    """log_kind's view of an .mcap's channels (imucal's own summary reader, no mcap import)
+    against the mcap library's get_summary: the sample sessions, a ROS 2 bag's .mcap, and
+    those cut short, with a damaged footer, an unindexed file and garbage; and log_kind
+    tells the bag from the sessions."""
+    from imucal.logs import log_kind
+    from imucal.logs.rosbag import IMU_TYPE, mcap_imu_topics, mcap_imu_topics_reference
+
+    n = 50
+    t = 1_700_000_000 * 10**9 + np.arange(n) * 5_000_000
+    _write_bag(tmp_path / "bag", {"/imu/data": (t, np.ones((n, 3)), np.zeros((n, 3)))})
+    bag = next((tmp_path / "bag").glob("*.mcap"))
+    files = [*SAMPLE_LOGS, bag]
+    for src in [SAMPLE_LOGS[0], bag]:
+        data = src.read_bytes()
+        for name, blob in [("cut", data[:len(data) // 2]), ("cut_tail", data[:-3]),
+                           ("footer", data[:-37] + b"\x07" + data[-36:]),
+                           ("length", data[:-36] + (1 << 40).to_bytes(8, "little")
+                            + data[-28:]),
+                           ("length_24", data[:-36] + (24).to_bytes(8, "little") + data[-28:]),
+                           ("length_16", data[:-36] + (16).to_bytes(8, "little") + data[-28:]),
+                           ("start", data[:-28] + (len(data) * 2).to_bytes(8, "little")
+                            + data[-20:]),
+                           ("start_inside", data[:-28] + (len(data) // 3).to_bytes(8, "little")
+                            + data[-20:]),
+                           ("unindexed", data[:-28] + bytes(8) + data[-20:]),
+                           ("garbage", bytes(range(256)) * 4), ("tiny", b"\x89MCAP0\r\n")]:
+            files.append(tmp_path / f"{src.stem}_{name}.mcap")
+            files[-1].write_bytes(blob)
+    seen = []
+    for f in files:
+        got = mcap_imu_topics(f)
+        assert got == mcap_imu_topics_reference(f), f.name
+        seen.append(got)
+    assert seen[len(SAMPLE_LOGS)] is not None and IMU_TYPE in seen[len(SAMPLE_LOGS)].values()
+    assert all(s is not None for s in seen[:len(SAMPLE_LOGS) + 1]) and None in seen
+    assert log_kind(bag) == "rosbag" and {log_kind(p) for p in SAMPLE_LOGS} == {None}

@@ -250,6 +250,19 @@ def test_short_commands_leave_numpy_ma_unloaded(tmp_path, args):
     assert proc.stderr.strip().splitlines()[-1] == "false", proc.stderr
 
 
+@pytest.mark.parametrize("args", [
+    ["info", str(FLIGHT)], ["fuse", str(FLIGHT)],
+    ["calibrate", str(ROOT / "sample_logs" / "multi_position.mcap"), "-o", "{tmp}/c.json"]])
+def test_commands_on_a_session_leave_the_mcap_library_unloaded(tmp_path, args):
+    """Telling an imucal session from a ROS 2 bag's .mcap reads its summary's channels with
+    imucal's own record parser (logs/rosbag.mcap_imu_topics), not the mcap library (≈ 25 ms
+    of its import and summary parse): a command on a session never imports it."""
+    argv = [a.format(tmp=tmp_path) for a in args]
+    proc = subprocess.run([sys.executable, "-c", _MODULES_AFTER, *argv, "mcap"],
+                          capture_output=True, text=True, timeout=300, check=True)
+    assert proc.stderr.strip().splitlines()[-1] == "false", proc.stderr
+
+
 _WARMUP_COVERAGE = """
 import importlib, json, sys
 from pathlib import Path

@@ -31,8 +31,66 @@ def is_bag_dir(path: Path) -> bool:
     return path.is_dir() and (path / "metadata.yaml").exists()
 
 
+_TAIL = 1 + 8 + 20 + 8
+"""An MCAP file's footer record (opcode, length, summary start, summary offset start, CRC)
+and its closing magic."""
+_RECORD_LIMIT = 4 << 30
+"""The mcap library's default record_size_limit (a longer record: an error)."""
+
+
 def mcap_imu_topics(path: Path) -> dict[str, str] | None:
-    """topic → schema name of an MCAP file's channels from its summary (None: no summary)."""
+    """topic → schema name of an MCAP file's channels from its summary (None: no summary, or
+    one that cannot be read: a damaged or unindexed file, which the session reader judges).
+    Read as the mcap library's ``make_reader(f).get_summary()`` reads it — the footer's fields
+    before the closing magic, then the records from its summary start to the footer, each
+    record's fields parsed from its start and its declared length skipped past them — by
+    imucal's own record parser (Schema and Channel records; the others skipped): importing the
+    library and parsing every summary record cost ≈ 25 ms of each command on a session
+    (issue 19 item 3). :func:`mcap_imu_topics_reference` is the library's, kept for the test
+    that they agree (tests/test_logs.py, damaged footers and summaries too)."""
+    import struct
+
+    from imucal.session import records as mr
+
+    try:
+        with open(path, "rb") as f:
+            size = f.seek(0, 2)
+            if size < _TAIL:
+                return None
+            f.seek(size - _TAIL)
+            tail = f.read(_TAIL)
+            op, length, start = struct.unpack_from("<BQQ", tail)
+            if op != mr.OP_FOOTER or length > _RECORD_LIMIT or start == 0:
+                return None
+            f.seek(start)
+            data = f.read()
+        schemas: dict[int, str] = {}
+        channels: dict[int, tuple[str, int]] = {}
+        pos = 0
+        while True:
+            op, length = struct.unpack_from("<BQ", data, pos)
+            if length > _RECORD_LIMIT:
+                return None
+            cur = mr.Cursor(data, pos + 9)
+            if op == mr.OP_FOOTER:
+                return {topic: schemas.get(sid, "") for topic, sid in channels.values()}
+            if op == mr.OP_SCHEMA:
+                sid, name = cur.u16(), cur.str()
+                cur.str(), cur.bytes32()
+                schemas[sid] = name
+            elif op == mr.OP_CHANNEL:
+                cid, sid, topic = cur.u16(), cur.u16(), cur.str()
+                cur.str(), cur.string_map()
+                channels[cid] = (topic, sid)
+            pos = max(pos + 9 + length, cur.pos)
+            if pos + 9 > len(data):
+                return None
+    except (OSError, ValueError, struct.error):  # UnicodeDecodeError is a ValueError
+        return None
+
+
+def mcap_imu_topics_reference(path: Path) -> dict[str, str] | None:
+    """:func:`mcap_imu_topics` by the mcap library (what it was; its plain version)."""
     from mcap.reader import make_reader
 
     try:
