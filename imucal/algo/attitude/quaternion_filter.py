@@ -153,7 +153,9 @@ class QuaternionFilterSettings:
     is 2e-5 rad/s²/√Hz ≈ 0.0011 deg/s/√s; 0.003 allows for a real unit's bias instability).
     bias_forgetting_s's 0.01 deg/s/√s let b wander 0.06 deg/s in 30 s, so a rest at two
     temperatures could not tell c·Δθ from wander and c was not learnt (the z bias of drone
-    seeds 1, 4, 9 ran 5–6.5 mrad/s off through the warm-up)."""
+    seeds 1, 4, 9 ran 5–6.5 mrad/s off through the warm-up). The simulator's own 0.0011 does not
+    help the yaw on its flights (seeds 0–51: ≤ VQF's on 41/52 against 42/52, seed 25 lost;
+    summed 99.8° against 98.7°)."""
     bias_vertical_forgetting: float = 1e-4
     """Weight of the pseudo-measurement pulling the unobservable (world-vertical) part of the
     bias to zero, relative to a motion measurement."""
@@ -194,7 +196,14 @@ class QuaternionFilterSettings:
     """See level_acc_mps2, s."""
     level_tilt_sigma_rad: float = 0.0015
     """1σ of an anchor's direction per horizontal axis, rad (the simulated flights' hovers:
-    median 0.6 mrad, largest 1.2 mrad off)."""
+    median 0.6 mrad, largest 1.2 mrad off). Their measured 1σ is smaller (flight seeds 0–19,
+    188 hovers: 0.62–0.65 mrad per axis; 0.39–0.52 mrad were an anchor the mean over its whole
+    steady run, median 2.7 s), but weighting the anchors by it does not help the yaw: flight
+    seeds 0–51, yaw ≤ VQF's on 42/52 at 1.5, 0.7 and 1.0 mrad alike (summed 98.7°, 91.8°,
+    94.4°), seeds 15 and 23 lost, 12 and 46 won at 0.7 — and seeds 2 and 6, where the whole
+    bias's z did not drift in flight (VQF holds its start there, and wins), worse: 0.66 →
+    1.02° and 1.05 → 1.15°. The anchors' vertical information is what moves the estimate
+    there (without anchors it stays within 0.16 mrad/s); more weight moves it further."""
     level_max_s: float = 60.0
     """Longest interval between two anchors that is used, s."""
     level_gyro_noise_dps_per_sqrt_hz: float = 0.005
