@@ -49,7 +49,11 @@ yaw ≤ max(VQF's yaw, the method's own true-bias floor). A floor is the method'
 bias, not a bound on other methods: VQF can lie below it. Beside the yaw target, per scenario,
 the count a filter would reach whose bias is the whole truth until take-off and then held
 (:func:`_held_start_yaw_deg`): what is left is the drift in flight, which VQF does not see
-either — its yaw below such a filter's is its estimate's noise going the drift's way.
+either — its yaw below such a filter's is its estimate's noise going the drift's way. Last,
+per case the z bias's drift in flight (:func:`_print_z_drift`): the whole bias's, its
+temperature part, and how much of it VQF's and the quaternion filter's estimates followed —
+and the quaternion filter started from the whole bias exactly (:func:`_perfect_start_yaw_deg`),
+which tells the yaw its in-flight learning costs from the yaw its start's estimate costs.
 
     python bench/bench_attitude.py --only sim --no-ahrs --seeds 6,7,8,9,10,11   # held out
 """
@@ -381,10 +385,13 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
          oracle: bool = False, truth_sigma: np.ndarray | None = None,
          sim: Any = None) -> dict:
     row: dict[str, Any] = {}
+    z_est: dict[str, np.ndarray] = {}  # the z bias estimates (in-flight drift, _print_z_drift)
     for m in COMPARED:
         t0 = time.perf_counter()
         r = fuse(d, fuse_settings(m))
         el = time.perf_counter() - t0
+        if m in ("vqf", "quaternion") and r.bias is not None and np.ndim(r.bias) == 2:
+            z_est[m] = np.asarray(r.bias)[:, 2]
         row[m] = (inclination_rmse_deg(r.q, q_true, mask), _yaw_drift_deg(r.q, q_true),
                   _bias_error(r.bias, d.t, truth_bias), d.n / el,
                   _right_or_abstains(r, d.t, truth_bias))
@@ -411,7 +418,90 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
                         noise_yaw_sigma_deg(d, rest_s) if rest_s > 0 else float("nan"),
                         *_strapdown_floors(d, q_true, wb))
         row["held_start"] = _held_start_yaw_deg(d, q_true, wb, fr) if rest_s > 0 else None
+        if rest_s > 0 and len(z_est) == 2:
+            j = fr[1] - 1  # the end of the still start
+            ps_yaw, ps_z = _perfect_start_yaw_deg(d, q_true, wb, fr)
+            row["z_drift"] = (wb[-1, 2] - wb[j, 2], truth_bias[-1, 2] - truth_bias[j, 2],
+                              z_est["vqf"][-1] - z_est["vqf"][j],
+                              z_est["quaternion"][-1] - z_est["quaternion"][j],
+                              ps_z[-1] - ps_z[j], ps_yaw)
     return row
+
+
+def _perfect_start_yaw_deg(d: ImuData, q_true: np.ndarray, wb: np.ndarray,
+                           rest: tuple[int, int]) -> tuple[float, np.ndarray]:
+    """The quaternion method as ``fuse`` runs it (its settings, temperature, start attitude),
+    but started from the whole bias ``wb`` exactly — its mean over the first second of the
+    still start ``rest`` ([0, j) rows: the filter's start is its first sample's, and a drone
+    idling before take-off warms up through its still start), σ 0.02 mrad/s on each axis — in
+    place of the still start's estimate, and then learning as it does: its yaw drift (deg) and
+    its z bias estimate (N). What the recording's own information does to the bias with a
+    perfect start: the yaw the learning costs or saves, the start's estimate left out."""
+    from unittest import mock
+
+    import imucal.analysis.fuse as fuse_mod
+
+    own = fuse_mod.run_quaternion_filter
+    b0 = wb[:max(min(rest[1], int(round(d.rate_hz))), 1)].mean(axis=0)
+
+    def perfect(*args, **kw):
+        kw["b0"], kw["b0_sigma"] = b0, np.full(3, PERFECT_START_SIGMA_RAD_S)
+        return own(*args, **kw)
+
+    with mock.patch.object(fuse_mod, "run_quaternion_filter", perfect):
+        r = fuse(d, fuse_settings("quaternion"))
+    assert r.bias is not None
+    return _yaw_drift_deg(r.q, q_true), np.asarray(r.bias)[:, 2]
+
+
+PERFECT_START_SIGMA_RAD_S = 2e-5
+"""The σ :func:`_perfect_start_yaw_deg` gives its exact start (0.02 mrad/s: the whole bias's own
+rate random walk over a still start of a few seconds, 2e-5 rad/s²/√Hz · √4 s, is twice that)."""
+
+
+Z_DRIFT_BINS = (0.0, 0.15, 0.4, 0.8, np.inf)
+"""|in-flight drift of the whole z bias| bins (mrad/s) of :func:`_print_z_drift`."""
+
+
+def _print_z_drift(rows: list[tuple[str, dict]]) -> None:
+    """Per case the z bias's drift in flight (sensor z, the end of the still start to the end):
+    the whole bias's, its temperature part (the simulator's truth), VQF's and the quaternion
+    filter's change of estimate, and the quaternion filter's with a perfect start
+    (:func:`_perfect_start_yaw_deg`); then per scenario the least-squares slope of each
+    change on the whole bias's drift (1: follows it, 0: holds its start) and the yaw wins
+    (quaternion ≤ VQF) by the drift's size (:data:`Z_DRIFT_BINS`)."""
+    zr = [(n, r) for n, r in rows if r.get("z_drift") is not None]
+    if not zr:
+        return
+    print("in-flight drift of the z gyro bias (sensor z, mrad/s, from the end of the still start "
+          "to the end): the whole bias's (whole_bias), its temperature part (the truth), the "
+          "change of VQF's estimate and the quaternion filter's, and the quaternion filter's "
+          "started from the whole bias exactly (_perfect_start_yaw_deg) with its yaw beside "
+          "the two yaws")
+    print(f"  {'case':28s} {'whole':>7s} {'temp.':>7s} {'VQF':>7s} {'quat.':>7s} {'perfect':>8s}"
+          f"   {'yaw VQF':>7s} {'quat.':>6s} {'perfect start':>13s}")
+    for name, row in zr:
+        w, tp, v, q, ps, py = row["z_drift"]
+        print(f"  {name[:28]:28s} {w * 1e3:7.3f} {tp * 1e3:7.3f} {v * 1e3:7.3f} {q * 1e3:7.3f} "
+              f"{ps * 1e3:8.3f}   {row['vqf'][1]:7.2f} {row['quaternion'][1]:6.2f} {py:13.2f}")
+    for kind in dict.fromkeys(n.split()[0] for n, _ in zr):
+        z = np.array([r["z_drift"] for n, r in zr if n.split()[0] == kind])
+        yq = np.array([r["quaternion"][1] for n, r in zr if n.split()[0] == kind])
+        yv = np.array([r["vqf"][1] for n, r in zr if n.split()[0] == kind])
+        w = z[:, 0]
+        den = float(np.sum((w - w.mean()) ** 2))
+
+        def slope(c: np.ndarray, w=w, den=den) -> float:
+            return float(np.sum((w - w.mean()) * (c - c.mean())) / den) if den > 0 else np.nan
+        bins = []
+        for lo, hi in zip(Z_DRIFT_BINS[:-1], Z_DRIFT_BINS[1:], strict=True):
+            m = (np.abs(w) * 1e3 >= lo) & (np.abs(w) * 1e3 < hi)
+            if m.any():
+                bins.append(f"[{lo:g}, {hi:g}) {int(np.sum(yq[m] <= yv[m]))}/{int(m.sum())}")
+        print(f"  {kind}: slope on the whole bias's drift — VQF {slope(z[:, 2]):.2f}, quaternion "
+              f"{slope(z[:, 3]):.2f}, perfect start {slope(z[:, 4]):.2f}; quaternion yaw ≤ VQF's "
+              f"by |drift| (mrad/s): " + ", ".join(bins) + f"; perfect start ≤ VQF "
+              f"{int(np.sum(z[:, 5] <= yv))}/{len(yv)}")
 
 
 def _held_start_yaw_deg(d: ImuData, q_true: np.ndarray, wb: np.ndarray,
@@ -516,6 +606,7 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
     if rows[0][1].get("whole") is not None:
         _print_whole(rows)
         _print_held(rows)
+        _print_z_drift(rows)
     for m in ("vqf", "vqf-offline"):
         covs = [row[f"coverage {m}"] for _, row in rows]
         print(f"{m}: its own bias σ (biasSigma, the worst direction's, fuse --json's sigma) "

@@ -101,3 +101,28 @@ def test_truth_sigma_is_the_truths_error():
         assert 0.8 < np.mean(z2[k]) < 1.3, (k, np.mean(z2[k]))
     assert np.mean(z2_no_rw) > 2.0
     assert 0.8 < np.mean(chis) < 1.3, np.mean(chis)
+
+
+def test_perfect_start_starts_from_the_bias_given(tmp_path):
+    """bench_attitude._perfect_start_yaw_deg runs the quaternion method as fuse does but from the
+    bias it is given (its mean over the first second, σ 0.02 mrad/s) instead of the still start's
+    estimate: its z estimate starts there to 1e-9 rad/s, where fuse's own starts 1 mrad/s away
+    (the offset added here; the rest updates then pull it towards the gyro's mean, as they
+    would not with the whole bias itself) — if fuse stopped calling run_quaternion_filter by
+    that name, the mock would not apply and the "perfect start" figures would be fuse's own."""
+    from imucal.algo.attitude.offline_bias import first_rest
+    from imucal.analysis.fuse import fuse
+    from imucal.analysis.fuse_settings import fuse_settings
+
+    bench = _bench()
+    p = tmp_path / "f.mcap"
+    simulate(SimSettings(scenario="flight", seed=2, duration_s=20.0)).write(p)
+    d, truth = calibrated_with_truth(p)
+    fr = first_rest(d.gyro, d.accel, d.t, d.rate_hz)
+    assert fr is not None and fr[0] == 0
+    wb = truth + np.array([0.0, 0.0, 0.001])
+    _, z = bench._perfect_start_yaw_deg(d, d.truth_q, wb, fr)
+    z0 = wb[:min(fr[1], int(round(d.rate_hz))), 2].mean()
+    assert abs(z[0] - z0) < 1e-9
+    own = fuse(d, fuse_settings("quaternion")).bias
+    assert own is not None and abs(own[0, 2] - z0) > 0.0008
