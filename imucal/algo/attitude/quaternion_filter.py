@@ -275,7 +275,22 @@ tilt anchors and the turn's horizontal test on (DEFAULT_QUATERNION, which the sm
 passes start from, has them off). On the simulated flights (seeds 0–5 and 12–51, not the
 held-out 6–11): yaw ≤ VQF's on 37/46 against 32/46 without, the summed yaw 86.9° against
 98.7° (VQF 134.7°); the drones unchanged (their turning hovers are not steady enough to
-anchor)."""
+anchor).
+
+Where it loses to VQF (flight seeds 0–51: 2, 3, 6, 12, 24, 32, 38, 46, 48, 50), the whole
+bias's z drifted little in flight: VQF holds its start estimate (the slope of its in-flight
+change on that drift 0.09 over the 48 seeds where its estimate did not run off by 2 mrad/s
+or more, this filter's 0.31 over all 52), which wins where the drift is small — wins by
+|drift|: below 0.15 mrad/s 4/8, 0.15–0.4 8/10, 0.4–0.8 12/15, above 18/19. The yaw is the
+world-vertical bias error integrated (seeds 2, 3, 6 at 120 s: 0.60, 0.31, 1.03° against the
+yaw error's 0.58, 0.34, 1.05°), and the error is made in flight: started from the whole bias
+exactly, the filter loses all 10 still (yaw ≤ VQF's 40/52); what it learns of z in flight
+scatters by 0.25 mrad/s about 0.35 × the drift, where the drifts of 2, 3, 6 are 0.00–0.09
+mrad/s. Known exactly, the bias's
+temperature part alone (the simulator's truth) gives 1.21, 1.03, 0.38° there against
+VQF's 0.23, 0.32, 0.32°: on 2 and 3 the gyro's rate random walk cancelled the warm-up's
+trend, which six axes do not see in level flight (bench_attitude.py prints the drift per
+case)."""
 
 # indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
 _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
