@@ -14,7 +14,7 @@ from imucal._memory import release
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import ImuData, session_timebase
-from imucal.io.load import SESSION_TOPICS, check_options_apply, is_session_file, load_imu
+from imucal.io.load import SESSION_TOPICS, check_options_apply, load_imu, reads_as_session
 from imucal.io.output import check_input_file
 from imucal.logs import log_kind
 from imucal.logs.common import SourceSelection
@@ -43,7 +43,7 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                 "lost_messages": {},
                 "has_log_attitude": data.log_reference_q is not None, "notes": data.notes,
                 "mean_rate_hz": (data.n - 1) / data.duration_s if data.duration_s else None}
-    elif path.suffix.lower() == ".mcap" or is_session_file(path):
+    elif reads_as_session(path):
         check_options_apply(path, "session", units)
         if selection is not None and selection.imu not in (None, 0):
             raise ImucalError(f"{path}: --imu {selection.imu}: an imucal session or CSV "

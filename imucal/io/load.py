@@ -43,6 +43,16 @@ def is_session_file(path: Path) -> bool:
         return False
 
 
+def reads_as_session(path: Path) -> bool:
+    """Whether the session reader takes ``path``: an MCAP by its magic (:func:`is_session_file`),
+    or a ``.mcap`` whose content names no other format (the reader names its damage); a CSV
+    saved as ``.mcap`` is read as the CSV it is (docs/flight-logs.md)."""
+    from imucal.io.file_magic import content_kind
+
+    return is_session_file(path) or (path.suffix.lower() == ".mcap" and
+                                      content_kind(path) != "text")
+
+
 def load_imu(path: str | Path, units: CsvUnits | None = None,
              selection: SourceSelection | None = None) -> ImuData:
     """Load IMU data by file type: a session (.mcap), a flight log or bag (``selection`` picks
@@ -115,7 +125,7 @@ def _input_kind(path: Path, sel: SourceSelection) -> str:
                           "a session .mcap, a flight log (.ulg, .bin) or a contract .csv")
     if sel.imu not in (None, 0):
         raise ImucalError(f"{path}: --imu {sel.imu}: an imucal session or CSV holds one IMU")
-    if path.suffix.lower() == ".mcap" or is_session_file(path):
+    if reads_as_session(path):
         return "session"
     if sel.topic is not None:
         raise ImucalError(f"{path}: --topic {sel.topic}: a CSV has no topics (it holds one "

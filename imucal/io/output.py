@@ -208,13 +208,20 @@ def _json_format(path: str | Path) -> str:
 def check_input_file(path: str | Path) -> None:
     """Refuse an input that exists but is neither a regular file nor a folder (a ROS 2 bag is
     one): a FIFO would block the reader until something writes to it, and a device such as
-    /dev/zero never ends. A missing input is left to the reader (it names what it expected)."""
+    /dev/zero never ends. A missing input is left to the reader (it names what it expected).
+    A compressed file is refused too, its format and the command that unpacks it named
+    (:func:`imucal.io.file_magic.refuse_compressed`)."""
     path = Path(path)
     try:
         mode = os.stat(path).st_mode
     except (OSError, ValueError):
         return
-    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+    if stat.S_ISDIR(mode):
+        return
+    if stat.S_ISREG(mode):
+        from imucal.io.file_magic import refuse_compressed
+
+        refuse_compressed(path)
         return
     raise ImucalError(f"{path}: {_special_kind(mode)}, not a regular file: imucal reads a "
                       "recording from a file (copy it into one first)")

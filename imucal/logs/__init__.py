@@ -14,21 +14,29 @@ KINDS = ("ulog", "dataflash", "rosbag")
 
 
 def log_kind(path: Path) -> str | None:
-    """"ulog", "dataflash", "rosbag" or None (an imucal session, a CSV, anything else)."""
-    from imucal.logs import dataflash, rosbag, ulog
+    """"ulog", "dataflash", "rosbag" or None (an imucal session, a CSV, anything else), by the
+    file's content (imucal.io.file_magic); its suffix decides only when the content names no
+    format (a damaged header, an empty file): a DataFlash log saved as ``.ulg`` is DataFlash, a
+    CSV or an MCAP saved as ``.ulg`` or ``.bin`` is not a flight log."""
+    from imucal.io.file_magic import content_kind
+    from imucal.logs import rosbag
 
     if rosbag.is_bag_dir(path):
         return "rosbag"
     if path.is_dir():
         return None
+    content = content_kind(path)
+    if content in ("ulog", "dataflash"):
+        return content
     suffix = path.suffix.lower()
-    if ulog.is_ulog(path) or suffix == ".ulg":
-        return "ulog"
-    if dataflash.looks_like_dataflash(path) or suffix == ".bin":
-        return "dataflash"
-    if suffix in (".db3", ".bag"):
-        return "rosbag"
-    if suffix == ".mcap":
+    if content is None:
+        if suffix == ".ulg":
+            return "ulog"
+        if suffix == ".bin":
+            return "dataflash"
+        if suffix in (".db3", ".bag"):
+            return "rosbag"
+    if suffix == ".mcap" or content == "mcap":
         from imucal.session import schema as ss
 
         topics = rosbag.mcap_imu_topics(path)
