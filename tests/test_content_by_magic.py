@@ -153,3 +153,17 @@ def test_text_and_binary_are_told_apart():
     assert not is_text(bz2.compress(b"t,ax,ay\n" * 100))  # printable magic, binary after
     assert compression(b"BZh91AY&SY") == ("bzip2", "bunzip2 -k {name}")
     assert compression(b"BZh is a word,1,2\n") is None
+
+
+@pytest.mark.parametrize(("name", "needle"), [
+    ("notes.ulg", "notes.ulg: a text file, not a PX4 ULog (it does not start with the ULog magic)"),
+    ("notes.bin", "notes.bin: a text file, not an ArduPilot DataFlash log"),
+    ("notes.mcap", "notes.mcap: not an MCAP file (bad magic)"),  # the session reader's word
+])
+def test_text_that_is_no_csv_under_a_log_suffix_is_named_text(tmp_path, name, needle):
+    """Not "cut short inside its format definitions … copy the whole log again"."""
+    f = tmp_path / name
+    f.write_text("time,acc_x\n1,2\n")
+    proc = run_here("info", str(f), check=False)
+    assert_one_line_error(proc, needle)
+    assert "copy the whole log again" not in proc.stderr and proc.returncode == 2

@@ -43,14 +43,42 @@ def is_session_file(path: Path) -> bool:
         return False
 
 
+def _is_samples_csv(path: Path) -> bool:
+    """Text whose header names the contract's sample columns (units and separators as the CSV
+    reader takes them: imucal.io.output.csv_table_kind)."""
+    from imucal.io.file_magic import content_kind
+    from imucal.io.output import SAMPLES_CSV, csv_table_kind
+
+    if content_kind(path) != "text":
+        return False
+    kind = csv_table_kind(path)
+    return kind is not None and kind[0] == SAMPLES_CSV
+
+
 def reads_as_session(path: Path) -> bool:
     """Whether the session reader takes ``path``: an MCAP by its magic (:func:`is_session_file`),
-    or a ``.mcap`` whose content names no other format (the reader names its damage); a CSV
-    saved as ``.mcap`` is read as the CSV it is (docs/flight-logs.md)."""
-    from imucal.io.file_magic import content_kind
-
+    or a ``.mcap`` that is not a CSV of samples (the reader names its damage); a CSV saved as
+    ``.mcap`` is read as the CSV it is (docs/flight-logs.md)."""
     return is_session_file(path) or (path.suffix.lower() == ".mcap" and
-                                      content_kind(path) != "text")
+                                      not _is_samples_csv(path))
+
+
+_LOG_SUFFIXES = {".ulg": "a PX4 ULog (it does not start with the ULog magic)",
+                 ".bin": "an ArduPilot DataFlash log (it does not start with an FMT record)"}
+
+
+def _refuse_text_log(path: Path) -> None:
+    """A ``.ulg`` / ``.bin`` of text that is no CSV of samples: neither reader takes it, and the
+    log reader's "cut short inside its format definitions" would send the user to copy it
+    again."""
+    from imucal.io.file_magic import content_kind
+    from imucal.io.imu_csv import REQUIRED
+
+    what = _LOG_SUFFIXES.get(path.suffix.lower())
+    if what is None or content_kind(path) != "text" or _is_samples_csv(path):
+        return
+    raise ImucalError(f"{path}: a text file, not {what}, nor an IMU CSV (its header must name "
+                      f"{', '.join(REQUIRED)}): give the log itself, or a contract CSV")
 
 
 def load_imu(path: str | Path, units: CsvUnits | None = None,
@@ -127,6 +155,7 @@ def _input_kind(path: Path, sel: SourceSelection) -> str:
         raise ImucalError(f"{path}: --imu {sel.imu}: an imucal session or CSV holds one IMU")
     if reads_as_session(path):
         return "session"
+    _refuse_text_log(path)
     if sel.topic is not None:
         raise ImucalError(f"{path}: --topic {sel.topic}: a CSV has no topics (it holds one "
                           "IMU); omit --topic")
