@@ -399,8 +399,50 @@ def test_i2cdevlib_offsets():
     out = i2cdevlib_offsets(R)
     assert all(v % 2 == 0 for v in out["accel_offset_delta"])  # bit 0 untouched
     assert out["accel_offset_delta"][2] == -102  # 0.05 g × 2048 LSB/g, even
-    assert out["gyro_offset"] == [-33, 66, -16]  # 32.8 LSB per deg/s, opposite sign
-    assert out["arduino"][3] == "mpu.setXGyroOffset(-33);"
+    assert out["gyro_offset_delta"] == [-33, 66, -16]  # 32.8 LSB per deg/s, opposite sign
+    assert out["gyro_offset"] == out["gyro_offset_delta"]  # the earlier name, kept
+    assert out["arduino"][3] == "mpu.setXGyroOffset(mpu.getXGyroOffset() + (-33));"
+
+
+class _Mpu6050Offsets:
+    """The offset registers an i2cdevlib sketch reads and writes, for running the printed lines
+    (they are valid Python: a call, a trailing semicolon)."""
+
+    def __init__(self, accel: list[int], gyro: list[int]):
+        self.reg = {f"{ax}{kind}": v for kind, vals in (("Accel", accel), ("Gyro", gyro))
+                    for ax, v in zip("XYZ", vals, strict=True)}
+
+    def __getattr__(self, name: str):
+        if name.startswith("get") and name.endswith("Offset"):
+            return lambda: self.reg[name[3:-6]]
+        if name.startswith("set") and name.endswith("Offset"):
+            return lambda v: self.reg.__setitem__(name[3:-6], v)
+        raise AttributeError(name)
+
+
+@pytest.mark.parametrize("before", [[0, 0, 0], [220, 76, -85]])  # reset; i2cdevlib MPU6050_DMP6
+def test_i2cdevlib_lines_null_the_gyro_bias_whatever_the_offsets_recorded_with(before):
+    """Finding T9-4: the bias is measured after the offsets the recording was made with, so the
+    lines must add to them. True bias (1.0, −2.0, 0.5) deg/s; with offsets O set the recording
+    reads bias + O/32.8 deg/s; after the lines the chip's bias is within half an LSB (0.015
+    deg/s) of 0. The absolute lines left −O/32.8: 6.7 deg/s on x with the DMP6 example's 220."""
+    true_dps = np.array([1.0, -2.0, 0.5])
+    accel_true_g = np.array([0.01, -0.02, 0.05])
+    accel_before = [1000, -2000, 1500]
+
+    class R:
+        gyro_bias = np.radians(true_dps + np.array(before) / 32.8)
+        accel_bias = accel_true_g * 9.80665  # the accelerometer's registers: deltas already
+
+    mpu = _Mpu6050Offsets(accel_before, before)
+    for line in i2cdevlib_offsets(R)["arduino"]:
+        exec(line, {"mpu": mpu})  # noqa: S102 - the printed lines, run against the model
+    after_dps = true_dps + np.array([mpu.reg[f"{ax}Gyro"] for ax in "XYZ"]) / 32.8
+    assert np.abs(after_dps).max() <= 0.5 / 32.8 + 1e-12
+    # the accelerometer's, as before: 2048 LSB/g on top of the registers it was recorded with
+    after_g = accel_true_g + (np.array([mpu.reg[f"{ax}Accel"] for ax in "XYZ"]) -
+                              accel_before) / 2048
+    assert np.abs(after_g).max() <= 1 / 2048 + 1e-12
 
 
 def test_calibrate_cli_contract_and_apply(tmp_path, multi_session):

@@ -868,11 +868,22 @@ def _transitions(data: ImuData, ivs: list[StillInterval], ups: list[np.ndarray])
 
 
 def i2cdevlib_offsets(result: CalibrationResult) -> dict:
-    """MPU-6050 offset registers: accelerometer deltas in ±16 g units (2048 LSB/g, even so bit 0
-    — reserved — is kept), gyro offsets in ±1000 deg/s units (32.8 LSB per deg/s)."""
+    """MPU-6050 offset registers, as changes to the offsets the recording was made with (its
+    biases were measured after them; docs/conventions.md §3.3): accelerometer deltas in ±16 g
+    units (2048 LSB/g, even so bit 0 — reserved — is kept), gyro deltas in ±1000 deg/s units
+    (32.8 LSB per deg/s). The Arduino lines add them to the chip's current offsets, right both
+    for a recording made with offsets a sketch set (i2cdevlib's examples set some) and for one
+    with the registers at their reset values (an imucal-firmware capture). ``gyro_offset`` is
+    ``gyro_offset_delta`` under its earlier name (the absolute value when the gyro offsets were
+    0 during the recording)."""
     acc = [-2 * int(round(b / mpu6050.G0 * 2048 / 2)) for b in result.accel_bias]
     gyr = [-int(round(math.degrees(b) * 32.8)) for b in result.gyro_bias]
     lines = [f"mpu.set{ax}AccelOffset(mpu.get{ax}AccelOffset() + ({d}));"
              for ax, d in zip("XYZ", acc, strict=True)]
-    lines += [f"mpu.set{ax}GyroOffset({d});" for ax, d in zip("XYZ", gyr, strict=True)]
-    return {"accel_offset_delta": acc, "gyro_offset": gyr, "arduino": lines}
+    lines += [f"mpu.set{ax}GyroOffset(mpu.get{ax}GyroOffset() + ({d}));"
+              for ax, d in zip("XYZ", gyr, strict=True)]
+    return {"accel_offset_delta": acc, "gyro_offset_delta": gyr, "gyro_offset": gyr,
+            "arduino": lines,
+            "units": {"accel_offset_delta": "LSB (2048 per g)",
+                      "gyro_offset_delta": "LSB (32.8 per deg/s)",
+                      "gyro_offset": "LSB (32.8 per deg/s)"}}

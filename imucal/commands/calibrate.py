@@ -104,7 +104,8 @@ def calibrate_cmd(
         "--no-annotations", help="Ignore pose annotations; detect still intervals.")] = False,
     export: Annotated[CalibrationExport | None, typer.Option(
         help="Also print the calibration for another tool: i2cdevlib (MPU-6050 offset "
-        "registers and the setXAccelOffset(…) lines for an Arduino sketch).")] = None,
+        "register changes and the setXAccelOffset(getXAccelOffset() + …) lines for an "
+        "Arduino sketch, added to the offsets the recording was made with).")] = None,
     calibration: Annotated[Path | None, typer.Option(
         "--calibration", help="--method preflight: the calibration whose gyro bias the "
         "pre-flight estimate replaces (the rest of it is kept and applied first).",
@@ -295,7 +296,8 @@ def _print_table(r, obj: dict) -> None:
                       f"{360 * turn['turns']}°, 1σ {turn['closure_sigma_deg']:.2f}° "
                       f"+ {turn['assumed_return_deg']:g}° return)")
     if "i2cdevlib" in obj:
-        console.print("  i2cdevlib (paste into setup(), after mpu.initialize()):")
+        console.print("  i2cdevlib (paste into setup(), after mpu.initialize() and after any "
+                      "offsets the recording was made with: these lines add to them):")
         for line in obj["i2cdevlib"]["arduino"]:
             console.print(f"    {line}")
 
