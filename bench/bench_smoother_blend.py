@@ -53,7 +53,11 @@ import imucal.analysis.fuse as fuse_mod  # noqa: E402
 from imucal.algo import quaternion as quat  # noqa: E402
 from imucal.algo.attitude import kernels  # noqa: E402
 from imucal.algo.attitude.gyro_integration import strapdown  # noqa: E402
-from imucal.analysis.fuse import fuse, inclination_rmse_deg  # noqa: E402
+from imucal.analysis.fuse import (  # noqa: E402
+    fuse,
+    inclination_errors_deg,
+    inclination_rmse_deg,
+)
 from imucal.analysis.fuse_settings import fuse_settings  # noqa: E402
 
 BANDS_HZ = ((0.0, 0.2), (0.2, 2.0), (2.0, math.inf))
@@ -150,6 +154,41 @@ def _gyro_lag_samples(gyro: np.ndarray, q_true: np.ndarray, rate_hz: float) -> f
     return lag
 
 
+SEGMENT_S = 10.0
+"""Segment length of :func:`_decomposition`'s largest contribution, s."""
+
+
+def _decomposition(d, q_true: np.ndarray, mask: np.ndarray, q_s: np.ndarray, q_0: np.ndarray,
+                   bias_0: np.ndarray, q_zv: np.ndarray, q_v: np.ndarray) -> str:
+    """The smoother's (``q_s``) mean squared inclination error less offline VQF's (``q_v``)
+    split into bias (``q_0`` − ``q_zv``), blend (``q_s`` − ``q_0``) and scheme (``q_zv`` −
+    ``q_v``) parts, each over the moving and the slow movement samples, in 1e-4 deg², and the
+    SEGMENT_S segment contributing most to the bias and to the blend part (its start, s)."""
+    ok = mask & np.all(np.isfinite(q_true), axis=1)
+    m = max(1, int(np.count_nonzero(ok)))
+
+    def sq(q: np.ndarray) -> np.ndarray:
+        e = np.zeros(len(ok))
+        e[ok] = inclination_errors_deg(q[ok], q_true[ok]) ** 2
+        return e
+
+    e_s, e_0, e_zv, e_v = sq(q_s), sq(q_0), sq(q_zv), sq(q_v)
+    moving = np.linalg.norm(d.gyro - bias_0, axis=1) > 0.3
+    parts = {"bias": e_0 - e_zv, "blend": e_s - e_0, "scheme": e_zv - e_v}
+    seg = max(1, int(SEGMENT_S * d.rate_hz))
+    cells = []
+    for name, x in parts.items():
+        cell = (f"{name} {1e4 * x.sum() / m:+7.2f} ({1e4 * x[moving].sum() / m:+7.2f} moving, "
+                f"{1e4 * x[~moving].sum() / m:+6.2f} slow)")
+        if name != "scheme":
+            sums = np.add.reduceat(x, np.arange(0, len(x), seg)) / m
+            k = int(np.argmax(np.abs(sums)))
+            cell += f" most at {k * SEGMENT_S:4.0f} s: {1e4 * sums[k]:+6.2f}"
+        cells.append(cell)
+    return (f"{d.name[:26]:26s} total {1e4 * (e_s - e_v).sum() / m:+7.2f}  "
+            + "  ".join(cells) + f"  moving {100 * np.mean(moving[ok]):3.0f} %")
+
+
 def main() -> None:
     tau = sm.DEFAULT_SMOOTHER.tau_s
     head = (f"{'trial':26s} {'w':>5s} {'smoother':>8s} {'ratio':>7s} {'w=0':>7s} {'w=1':>7s} "
@@ -158,7 +197,7 @@ def main() -> None:
     print("BROAD, inclination RMSE (deg) over the movement samples")
     print(head)
     ratios, means = [], {"smoother": [], "vqf": []}
-    aligned = []
+    aligned, where = [], []
     for d, q_true, mask in trials():
         r_s, w = _smoother(d, None)
         r_0, _ = _smoother(d, 0.0)
@@ -194,6 +233,7 @@ def main() -> None:
         print(f"{d.name[:26]:26s} {w:5.3f} {rm['s']:8.4f} {ratio:7.4f} {rm['0']:7.4f} "
               f"{rm['1']:7.4f} {rm['zv']:9.4f} {rm['v']:7.4f} {d_meas:8.2e} {d_unit:8.2e} "
               f"{d_raw:8.2e}   {bands}", flush=True)
+        where.append(_decomposition(d, q_true, mask, r_s.q, r_0.q, r_0.bias, zp_v, r_v.q))
         ups = {"s": kernels.up_in_sensor(r_s.q), "0": u0, "1": u1,
                "v": kernels.up_in_sensor(r_v.q)}
         grid = np.round(np.arange(-2.0, 2.001, 0.1), 1)
@@ -215,6 +255,10 @@ def main() -> None:
     vo_a = [rm["v"] for _, _, rm, _ in aligned]
     print(f"mean: smoother {np.mean(sm_a):.4f}, offline VQF {np.mean(vo_a):.4f}; smoother ≤ "
           f"offline VQF on {sum(a <= b for a, b in zip(sm_a, vo_a, strict=True))}/{len(sm_a)}")
+    print("\nwhere it arises: smoother's mean square less offline VQF's (1e-4 deg²), = bias "
+          "(w=0 less zp(vqf b)) + blend (smoother less w=0) + scheme (zp(vqf b) less vqf-off)")
+    for line in where:
+        print(line)
 
 
 if __name__ == "__main__":
