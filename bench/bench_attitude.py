@@ -5,6 +5,14 @@ the pre-flight gyro calibration's time to accuracy, and speed on 1e6 samples.
 Every method runs side by side on the same arrays: imucal's methods, VQF (``vqf`` package,
 online and offline, 6D) and Madgwick / Mahony (the ``ahrs`` package, default gains). Metric:
 inclination RMSE over the ``movement`` samples (../shared/data/README.md), per trial and mean.
+BROAD's optical truth leads the IMU: the gyro matches the optical rate (the truth's central
+difference) best 1.2–1.3 samples later on every trial, so every method's attitude, integrated
+from that gyro, lags the truth by ≈ 0.7 samples, which at the trials' rates is a large,
+common part of every RMSE (≈ 0.2° of 0.54°). The BROAD table is therefore printed twice: raw,
+and against the truth moved by the lag estimated once per trial from the data
+(:func:`truth_lag_samples`: the gyro against the optical rate, no method involved; the
+strapdown step to sample k takes sample k's rate, so an attitude lags by that lag less half a
+sample), the same shift for every method (a benchmark correction only, nothing a method sees).
 imucal's parameters are its defaults (chosen on the simulator and on principle: τ = 3 s as
 VQF's default accelerometer time constant, T = 5 s for the compensation scheme from the
 simulated-flight sweep); nothing is tuned per trial.
@@ -101,14 +109,65 @@ def _print_coverage(covs: list) -> None:
           f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
 
 
+def truth_lag_samples(gyro: np.ndarray, q_true: np.ndarray, rate_hz: float) -> float:
+    """The shift s (samples, a tenth's resolution over ±2) that best matches the gyro at
+    i + s to the optical rate at i (the truth's central difference, in the sensor frame;
+    least squares over the samples whose truth and neighbours are known)."""
+    from imucal.algo import quaternion as quat
+
+    ok = np.all(np.isfinite(q_true), axis=1)
+    q = np.where(ok[:, None], q_true, [1.0, 0.0, 0.0, 0.0])
+    w = np.zeros_like(gyro)
+    w[1:-1] = quat.to_rotvec(quat.multiply(quat.conjugate(q[:-2]), q[2:])) * rate_hz / 2.0
+    good = np.zeros(len(q), bool)
+    good[3:-3] = (ok[:-2] & ok[1:-1] & ok[2:])[2:-2]
+    best, lag = np.inf, 0.0
+    for s in np.round(np.arange(-2.0, 2.001, 0.1), 1):
+        j = int(np.floor(s))
+        fr = s - j
+        g = (1.0 - fr) * np.roll(gyro, -j, axis=0) + fr * np.roll(gyro, -(j + 1), axis=0)
+        e = float(np.mean(np.sum((g[good] - w[good]) ** 2, axis=1)))
+        if e < best:
+            best, lag = e, float(s)
+    return lag
+
+
+def aligned_rmse_deg(q: np.ndarray, q_true: np.ndarray, mask: np.ndarray, shift: float
+                     ) -> float:
+    """Inclination RMSE (deg) of ``q`` at sample i against the truth's vertical at i + shift
+    (linear interpolation between its samples, renormalised), over ``mask`` where both
+    neighbours are known."""
+    from imucal.algo.attitude import kernels
+
+    ok = np.all(np.isfinite(q_true), axis=1)
+    up_t = kernels.up_in_sensor(np.where(ok[:, None], q_true, [1.0, 0.0, 0.0, 0.0]))
+    up = kernels.up_in_sensor(np.ascontiguousarray(q, float))
+    j = int(np.floor(shift))
+    fr = shift - j
+    n = len(up)
+    i = np.arange(max(0, -j), min(n, n - j - 1))
+    i = i[mask[i] & ok[i + j] & ok[i + j + 1]]
+    u_t = (1.0 - fr) * up_t[i + j] + fr * up_t[i + j + 1]
+    u_t /= np.linalg.norm(u_t, axis=1, keepdims=True)
+    u = up[i]
+    ang = np.arctan2(np.linalg.norm(np.cross(u, u_t), axis=1), np.sum(u * u_t, axis=1))
+    return float(np.degrees(np.sqrt(np.mean(ang ** 2))))
+
+
 def broad(use_ahrs: bool) -> None:
     names = list(IMUCAL) + (["madgwick (ahrs)", "mahony (ahrs)"] if use_ahrs else [])
     rows = []
+    aligned_rows = []
     best_compl = []
     for d, q_true, mask in trials():
         row = {}
+        lag = truth_lag_samples(d.gyro, q_true, d.rate_hz)
+        shift = 0.5 - lag  # the attitude at k holds the rate of sample k: half a sample early
+        arow: dict[str, float] = {"lag": lag, "shift": shift}
         for name, s in IMUCAL.items():
-            row[name] = inclination_rmse_deg(fuse(d, s).q, q_true, mask)
+            q = fuse(d, s).q
+            row[name] = inclination_rmse_deg(q, q_true, mask)
+            arow[name] = aligned_rmse_deg(q, q_true, mask, shift)
         best_compl.append([inclination_rmse_deg(
             fuse(d, fuse_settings("complementary", gain=k)).q, q_true, mask)
             for k in (0.9, 0.95, 0.98, 0.99, 0.995, 0.998)])
@@ -120,6 +179,7 @@ def broad(use_ahrs: bool) -> None:
             row["mahony (ahrs)"] = inclination_rmse_deg(
                 Mahony(gyr=d.gyro, acc=d.accel, frequency=d.rate_hz).Q, q_true, mask)
         rows.append((d.name, row))
+        aligned_rows.append((d.name, arow))
     print("BROAD, inclination RMSE (deg) over the movement samples")
     short = [n.replace(" (online)", "").replace(" (offline)", "-off")[:13] for n in names]
     print(f"{'trial':34s} " + " ".join(f"{s:>13s}" for s in short))
@@ -136,11 +196,37 @@ def broad(use_ahrs: bool) -> None:
         q, v = row["quaternion"], row["vqf (online)"]
         print(f"  {name[:34]:34s} {'yes' if s <= vo else 'NO ':3s} ({s / vo:.4f})  "
               f"{'yes' if q <= 1.1 * v else 'NO ':3s} ({q / v:.4f})")
+    _print_aligned(aligned_rows, rows)
     print(f"targets: smoother {mean['smoother']:.3f} < VQF offline {mean['vqf (offline)']:.3f}: "
           f"{mean['smoother'] < mean['vqf (offline)']}; quaternion {mean['quaternion']:.3f} ≤ "
           f"1.1 × VQF online {mean['vqf (online)']:.3f}: "
           f"{mean['quaternion'] <= 1.1 * mean['vqf (online)']}; compensation beats the best "
           f"complementary: {mean['compensation 3rd'] < bc.min()}")
+
+
+def _print_aligned(aligned: list[tuple[str, dict]], raw: list[tuple[str, dict]]) -> None:
+    """imucal's methods against BROAD's truth moved by its lag (module docstring), and the
+    smoother against offline VQF per trial, raw and aligned."""
+    names = list(IMUCAL)
+    short = [n.replace(" (online)", "").replace(" (offline)", "-off")[:13] for n in names]
+    print("BROAD aligned: the same, against the truth moved by the lag estimated per trial from "
+          "the gyro and the optical rate (the same shift for every method)")
+    print(f"{'trial':26s} {'lag':>4s} {'shift':>5s} " + " ".join(f"{s:>13s}" for s in short))
+    for name, row in aligned:
+        print(f"{name[:26]:26s} {row['lag']:+4.1f} {row['shift']:+5.1f} "
+              + " ".join(f"{row[n]:13.3f}" for n in names))
+    print(f"{'mean':37s}"
+          + " ".join(f"{float(np.mean([r[n] for _, r in aligned])):13.3f}" for n in names))
+    print("per trial: smoother / offline VQF, raw and aligned")
+    for (name, row), (_, arow) in zip(raw, aligned, strict=True):
+        s, vo = row["smoother"], row["vqf (offline)"]
+        sa, va = arow["smoother"], arow["vqf (offline)"]
+        print(f"  {name[:34]:34s} raw {s:.4f} / {vo:.4f} {'yes' if s <= vo else 'NO ':3s} "
+              f"({s / vo:.4f})   aligned {sa:.4f} / {va:.4f} {'yes' if sa <= va else 'NO ':3s} "
+              f"({sa / va:.4f})")
+    nr = sum(r["smoother"] <= r["vqf (offline)"] for _, r in raw)
+    na = sum(r["smoother"] <= r["vqf (offline)"] for _, r in aligned)
+    print(f"  smoother ≤ offline VQF: raw {nr}/{len(raw)}, aligned {na}/{len(aligned)} trials")
 
 
 def speed(n: int) -> None:
