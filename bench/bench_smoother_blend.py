@@ -28,8 +28,18 @@ w > 0 by the blend too. Per trial this prints
     own error, common to all methods, that the blend weight is also judged by (a benchmark
     figure only: nothing here is used by the smoother). The gyro itself lags the optical
     rate (the truth's central difference) by 1.2–1.3 samples on every trial (``gyro lag``,
-    the sub-sample shift that matches them best); the strapdown step to sample k takes that
-    sample's rate, half a sample early for a rate sampled at k, so the attitude lags by ≈ 0.7.
+    the sub-sample shift that matches them best, ``bench_attitude.truth_lag_samples``); the
+    strapdown step to sample k takes that sample's rate, half a sample early for a rate
+    sampled at k, so the attitude lags by ≈ 0.7;
+  * then where the smoother's loss or gain against offline VQF arises: its mean squared
+    inclination error less offline VQF's, split into what the bias trajectory makes (``bias``:
+    the zero-phase estimate with the drift smoother's bias less the same with offline VQF's
+    bias, i.e. the smoother at w = 0 less offline VQF's scheme), what the blend makes
+    (``blend``: the smoother less its own w = 0), and the rest (``scheme``: zero-phase with
+    VQF's bias less offline VQF itself, 0 to rounding), each over the samples turning
+    (|gyro − bias| > 0.3 rad/s, ``moving``) and the rest of the movement samples (``slow``),
+    in 1e-4 deg² of the trial's mean square (an RMSE of 0.5° moves by 0.001° per 10 of them),
+    and the 10 s segment that contributes most to each.
 
     python bench/bench_smoother_blend.py
 """
@@ -46,7 +56,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_attitude import trials  # noqa: E402
+from bench_attitude import trials, truth_lag_samples  # noqa: E402
 
 import imucal.algo.attitude.smoother as sm  # noqa: E402
 import imucal.analysis.fuse as fuse_mod  # noqa: E402
@@ -132,26 +142,6 @@ def _shifted_rmse_deg(up: np.ndarray, up_true: np.ndarray, ok: np.ndarray, shift
     u = up[i]
     ang = np.arctan2(np.linalg.norm(np.cross(u, u_t), axis=1), np.sum(u * u_t, axis=1))
     return math.degrees(math.sqrt(float(np.mean(ang ** 2))))
-
-
-def _gyro_lag_samples(gyro: np.ndarray, q_true: np.ndarray, rate_hz: float) -> float:
-    """The shift s (samples, a tenth's resolution over ±2) that best matches the gyro at
-    i + s to the optical rate at i (the truth's central difference, in the sensor frame)."""
-    ok = np.all(np.isfinite(q_true), axis=1)
-    q = np.where(ok[:, None], q_true, [1.0, 0.0, 0.0, 0.0])
-    w = np.zeros_like(gyro)
-    w[1:-1] = quat.to_rotvec(quat.multiply(quat.conjugate(q[:-2]), q[2:])) * rate_hz / 2.0
-    good = np.zeros(len(q), bool)
-    good[3:-3] = (ok[:-2] & ok[1:-1] & ok[2:])[2:-2]
-    best, lag = math.inf, 0.0
-    for s in np.round(np.arange(-2.0, 2.001, 0.1), 1):
-        j = math.floor(s)
-        fr = s - j
-        g = (1.0 - fr) * np.roll(gyro, -j, axis=0) + fr * np.roll(gyro, -(j + 1), axis=0)
-        e = float(np.mean(np.sum((g[good] - w[good]) ** 2, axis=1)))
-        if e < best:
-            best, lag = e, float(s)
-    return lag
 
 
 SEGMENT_S = 10.0
@@ -241,7 +231,7 @@ def main() -> None:
                                           for x in grid]))])
         aligned.append((d.name, shift, {k: _shifted_rmse_deg(u, up_true, ok, shift)
                                         for k, u in ups.items()},
-                        _gyro_lag_samples(d.gyro, q_true, d.rate_hz)))
+                        truth_lag_samples(d.gyro, q_true, d.rate_hz)))
     print(f"mean: smoother {np.mean(means['smoother']):.4f}, offline VQF "
           f"{np.mean(means['vqf']):.4f}; smoother ≤ offline VQF on "
           f"{sum(x <= 1.0 for x in ratios)}/{len(ratios)} trials")
