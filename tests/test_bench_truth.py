@@ -101,3 +101,45 @@ def test_truth_sigma_is_the_truths_error():
         assert 0.8 < np.mean(z2[k]) < 1.3, (k, np.mean(z2[k]))
     assert np.mean(z2_no_rw) > 2.0
     assert 0.8 < np.mean(chis) < 1.3, np.mean(chis)
+
+
+def _rotation(n: int, fs: float, lag_samples: float):
+    """A smooth 3-axis rotation (rates a few rad/s, 0.3–1.7 Hz) sampled at fs: its attitude
+    (N×4, from a fine integration) and its rate read lag_samples late (N×3)."""
+    from imucal.algo import quaternion as quat
+
+    fine = 10
+    t = np.arange(n * fine) / (fs * fine)
+
+    def rate(tt):
+        return np.stack([2.0 * np.sin(2 * np.pi * 0.3 * tt), 1.5 * np.sin(2 * np.pi * 1.1 * tt + 1),
+                         1.0 * np.sin(2 * np.pi * 1.7 * tt + 2)], axis=1)
+
+    w = rate(t + 0.5 / (fs * fine))  # the step's midpoint rate
+    q = np.empty((len(t), 4))
+    q[0] = [1.0, 0.0, 0.0, 0.0]
+    steps = quat.from_rotvec(w / (fs * fine))
+    for k in range(1, len(t)):
+        q[k] = quat.multiply(q[k - 1], steps[k - 1])
+    q_s = q[::fine]
+    return q_s, rate(np.arange(n) / fs - lag_samples / fs)
+
+
+def test_truth_lag_is_the_gyros_delay():
+    """truth_lag_samples finds a gyro read 1.2 samples late against the attitude's central
+    difference to the grid's tenth (and 0 for one on time), and aligned_rmse_deg scores an
+    attitude one sample late against that truth ≈ 0 at shift −1 where the raw RMSE is not."""
+    bench = _bench()
+    fs = 100.0
+    q, late = _rotation(2000, fs, 1.2)
+    assert bench.truth_lag_samples(late, q, fs) == pytest.approx(1.2, abs=0.05)
+    _, on_time = _rotation(2000, fs, 0.0)
+    assert bench.truth_lag_samples(on_time, q, fs) == pytest.approx(0.0, abs=0.05)
+    q_late = np.vstack([q[:1], q[:-1]])  # the attitude of sample k − 1 at k
+    mask = np.ones(len(q), bool)
+    from imucal.analysis.fuse import inclination_rmse_deg
+
+    raw = inclination_rmse_deg(q_late, q, mask)
+    assert raw > 0.5
+    assert bench.aligned_rmse_deg(q_late, q, mask, -1.0) < 1e-6
+    assert bench.aligned_rmse_deg(q_late, q, mask, 0.0) == pytest.approx(raw, rel=1e-3)
