@@ -29,6 +29,27 @@ both estimates' accelerometer.
 
 The output keeps the heading of the zero-phase estimate (yaw from 6 axes drifts) and turns its
 vertical onto the blend by the smallest rotation.
+
+Tried against offline VQF on BROAD, not kept (issue 13, negative results; per trial in
+bench/bench_smoother_blend.py's terms, inclination RMSE over the movement samples, smoother
+5/10 trials ≤ offline VQF, mean 0.5377° against 0.5437°). The zero-phase low-pass is the
+fixed-interval (RTS) smoother of an integrated random walk seen in white noise at the same
+corner (reproduced to 4 decimals on every trial), so these were tried as its noise model:
+a measurement variance from the local residual (0.5–2 s windows: mean 0.559–1.11°, 0–2/10
+trials); process noise from the rotation, g²σ²|ω̇|² or g²σ²|ω|⁴ (σ = 0.003: mean 0.543°, 5–6/10,
+trials 09 and 21 lose; σ = 0.01: 3/10); the linear acceleration as the second derivative of
+a bounded position (a 5-state model, its four noise parameters by maximum likelihood:
+degenerate fits, mean 0.86°, 2/10); a steeper two-way Butterworth (order 3, 4, 6: mean
+0.544–0.549°, 1–4/10); the drift smoother's scale matrix applied (a half of it: 02 0.324°,
+24 0.638°); the bias from the rests' means interpolated (01, 02 win, 24, 26 lose); the drift
+smoother's rate random walk a quarter (01, 02, 21 win at w = 0, 24 and 32 lose; 6/10 with
+the blend); blend_weight's gyro_scale_sigma 0.02 (06 and 09 at w = 0, still 5/10; the
+simulated flight seed 0 0.97 → 1.00 of offline VQF); the weight chosen per 20 s stretch
+(6/10, mean 0.5368°, trial 21 0.9522° → 0.9427°, but against the truth moved by its lag
+21 0.4076° → 0.4090° and the mean unchanged, +41 % CPU). At w = 0 the smoother is offline
+VQF's scheme with another bias, and the trials it loses by the bias (01, 02, 21, 09) lose by
+0.0001–0.0005°: any bias within the rests' 0.1–0.3 mrad/s moves them by that much either
+way.
 """
 
 from __future__ import annotations
