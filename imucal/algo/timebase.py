@@ -7,6 +7,7 @@ counter recovers the sample period and removes the jitter.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -210,7 +211,8 @@ class DeviceClock:
 
 
 def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
-                      blocks: int = CLOCK_BLOCKS) -> DeviceClock | None:
+                      blocks: int = CLOCK_BLOCKS,
+                      time_base_residual_s: float = 0.0) -> DeviceClock | None:
     """The device clock's rate against the host's, from the instants on the device's clock
     (``t_device_s``, s: the fitted time base) and the host's arrival stamps (``host_time_ns``,
     the samples' log time: a sample arrives after it was taken, by a latency that is never
@@ -224,9 +226,13 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     latency timer) that beats with the sample period — 3 ppm over 6 minutes where the hull
     edge is within 0.6. The device's rate error is 1/(1 + b) − 1; its 1σ is the scatter of
     the minima above the line over the baseline's leverage (the read phase's sawtooth
-    included: on the cautious side). None when under :data:`CLOCK_MIN_BASELINE_S` of host
-    time or :data:`CLOCK_MIN_BLOCKS` blocks. Works block by block (no temporary the length
-    of the recording)."""
+    included: on the cautious side), and in quadrature the error of ``t_device_s``'s own rate:
+    a straight-line fit of the device's stamps against its counter whose residuals are
+    ``time_base_residual_s`` rms (their jitter and µs rounding) has a relative slope error of
+    residual·√12 / (√n · span) — the rate is read against that time base (session 9 T9-14:
+    without it a simulated 300 ppm clock read 300.0012 ± 4.4e-7 ppm). None when under
+    :data:`CLOCK_MIN_BASELINE_S` of host time or :data:`CLOCK_MIN_BLOCKS` blocks. Works block
+    by block (no temporary the length of the recording)."""
     t = np.asarray(t_device_s)
     n = t.size
     if n != len(host_time_ns) or n < 2 * CLOCK_MIN_BLOCKS:
@@ -255,8 +261,11 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     sxx = float(np.sum((xs - xs.mean()) ** 2))
     sigma_b = float(np.sqrt(np.mean(above * above) / sxx)) if sxx > 0 else float("inf")
     err = 1.0 / (1.0 + slope) - 1.0
-    return DeviceClock(float(err * 1e6), float(sigma_b / (1.0 + slope) ** 2 * 1e6),
-                       float(baseline))
+    hull_ppm = sigma_b / (1.0 + slope) ** 2 * 1e6
+    span = float(t[-1] - t[0])
+    fit_ppm = (time_base_residual_s * math.sqrt(12.0) / (math.sqrt(n) * span) * 1e6
+               if time_base_residual_s > 0 and span > 0 else 0.0)
+    return DeviceClock(float(err * 1e6), float(math.hypot(hull_ppm, fit_ppm)), float(baseline))
 
 
 def _lower_hull_slope(x: np.ndarray, y: np.ndarray) -> float | None:
@@ -720,3 +729,41 @@ def _band(k: np.ndarray, tc: np.ndarray, slope: float, q: float) -> tuple[float,
             x2 = a + g * (z - a)
             f2 = width(x2)
     return min(f1, f2, width(slope)), worst
+
+
+HOST_MAP_BLOCKS = 256
+"""Blocks :func:`host_instants_ns` takes the least delayed arrival of (as
+:data:`CLOCK_BLOCKS`)."""
+
+
+def host_instants_ns(t_s: np.ndarray, host_time_ns: np.ndarray,
+                     blocks: int = HOST_MAP_BLOCKS) -> np.ndarray:
+    """The fitted sample instants ``t_s`` (s, on the device's clock: the time base of one run)
+    on the host's clock, ns since the epoch: the line host = a + (1 + b)·t under the host's
+    arrival stamps ``host_time_ns`` (a sample arrives after it was taken, by a latency that is
+    never negative, in bursts) — b from the lower convex hull of each block's least delayed
+    arrival (as :func:`device_clock_rate`, here at any baseline: a board clock 0.1 % off
+    parts from the host's by 5 ms in 5 s), a so that every arrival is on or after its
+    instant, the least delayed ones on it. So the instants keep the fit's regular steps (no
+    read-out jitter) and run at the host's rate, the least latency of the link ahead of the
+    true instants. Under 2 samples, or without an increasing ``t_s``, the arrival stamps
+    themselves. int64."""
+    t = np.asarray(t_s, dtype=np.float64)
+    host = np.asarray(host_time_ns).astype(np.int64)
+    n = t.size
+    if n < 2 or host.size != n or not bool(np.all(np.isfinite(t))) or not t[-1] > t[0]:
+        return host.copy()
+    h0 = int(host[0])
+    d = (host - h0) * 1e-9 - t
+    k = int(max(1, min(blocks, n // 8)))
+    edges = np.linspace(0, n, k + 1).astype(np.int64)
+    xs, ds = np.empty(k), np.empty(k)
+    for j in range(k):
+        a, b = int(edges[j]), int(edges[j + 1])
+        i = a + int(np.argmin(d[a:b]))
+        xs[j], ds[j] = t[i], d[i]
+    slope = _lower_hull_slope(xs, ds) if k >= 2 else None
+    if slope is None or not 1.0 + slope > 0:
+        slope = 0.0
+    offset = float(np.min(d - slope * t))  # every arrival on or after its instant
+    return h0 + np.round((offset + (1.0 + slope) * t) * 1e9).astype(np.int64)

@@ -104,7 +104,8 @@ def calibrate_cmd(
         "--no-annotations", help="Ignore pose annotations; detect still intervals.")] = False,
     export: Annotated[CalibrationExport | None, typer.Option(
         help="Also print the calibration for another tool: i2cdevlib (MPU-6050 offset "
-        "registers and the setXAccelOffset(…) lines for an Arduino sketch).")] = None,
+        "register changes and the setXAccelOffset(getXAccelOffset() + …) lines for an "
+        "Arduino sketch, added to the offsets the recording was made with).")] = None,
     calibration: Annotated[Path | None, typer.Option(
         "--calibration", help="--method preflight: the calibration whose gyro bias the "
         "pre-flight estimate replaces (the rest of it is kept and applied first).",
@@ -287,7 +288,7 @@ def _print_table(r, obj: dict) -> None:
                   f": the gyro scale, fitted on that clock, is {clock['scale_error_ppm']:+.0f} "
                   "ppm off true seconds (right for recordings on this board's clock)")
         console.print(f"  device clock {clock['rate_error_ppm']:+.1f} ± "
-                      f"{clock['rate_error_sigma_ppm']:.1f} ppm against the host's over "
+                      f"{clock['rate_error_sigma_ppm']:.2g} ppm against the host's over "
                       f"{clock['baseline_s']:.0f} s{effect} (gyro.device_clock)")
     for turn in obj["gyro"].get("closed_turns") or []:
         console.print(f"  full turn at samples {turn['start']}–{turn['end']}: "
@@ -295,7 +296,8 @@ def _print_table(r, obj: dict) -> None:
                       f"{360 * turn['turns']}°, 1σ {turn['closure_sigma_deg']:.2f}° "
                       f"+ {turn['assumed_return_deg']:g}° return)")
     if "i2cdevlib" in obj:
-        console.print("  i2cdevlib (paste into setup(), after mpu.initialize()):")
+        console.print("  i2cdevlib (paste into setup(), after mpu.initialize() and after any "
+                      "offsets the recording was made with: these lines add to them):")
         for line in obj["i2cdevlib"]["arduino"]:
             console.print(f"    {line}")
 
