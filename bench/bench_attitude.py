@@ -5,6 +5,14 @@ the pre-flight gyro calibration's time to accuracy, and speed on 1e6 samples.
 Every method runs side by side on the same arrays: imucal's methods, VQF (``vqf`` package,
 online and offline, 6D) and Madgwick / Mahony (the ``ahrs`` package, default gains). Metric:
 inclination RMSE over the ``movement`` samples (../shared/data/README.md), per trial and mean.
+BROAD's optical truth leads the IMU: the gyro matches the optical rate (the truth's central
+difference) best 1.2–1.3 samples later on every trial, so every method's attitude, integrated
+from that gyro, lags the truth by ≈ 0.7 samples, which at the trials' rates is a large,
+common part of every RMSE (≈ 0.2° of 0.54°). The BROAD table is therefore printed twice: raw,
+and against the truth moved by the lag estimated once per trial from the data
+(:func:`truth_lag_samples`: the gyro against the optical rate, no method involved; the
+strapdown step to sample k takes sample k's rate, so an attitude lags by that lag less half a
+sample), the same shift for every method (a benchmark correction only, nothing a method sees).
 imucal's parameters are its defaults (chosen on the simulator and on principle: τ = 3 s as
 VQF's default accelerometer time constant, T = 5 s for the compensation scheme from the
 simulated-flight sweep); nothing is tuned per trial.
@@ -49,7 +57,11 @@ yaw ≤ max(VQF's yaw, the method's own true-bias floor). A floor is the method'
 bias, not a bound on other methods: VQF can lie below it. Beside the yaw target, per scenario,
 the count a filter would reach whose bias is the whole truth until take-off and then held
 (:func:`_held_start_yaw_deg`): what is left is the drift in flight, which VQF does not see
-either — its yaw below such a filter's is its estimate's noise going the drift's way.
+either — its yaw below such a filter's is its estimate's noise going the drift's way. Last,
+per case the z bias's drift in flight (:func:`_print_z_drift`): the whole bias's, its
+temperature part, and how much of it VQF's and the quaternion filter's estimates followed —
+and the quaternion filter started from the whole bias exactly (:func:`_perfect_start_yaw_deg`),
+which tells the yaw its in-flight learning costs from the yaw its start's estimate costs.
 
     python bench/bench_attitude.py --only sim --no-ahrs --seeds 6,7,8,9,10,11   # held out
 """
@@ -101,14 +113,65 @@ def _print_coverage(covs: list) -> None:
           f"{sum(c[1] for c in covs)}/{3 * len(covs)} axes within 2σ")
 
 
+def truth_lag_samples(gyro: np.ndarray, q_true: np.ndarray, rate_hz: float) -> float:
+    """The shift s (samples, a tenth's resolution over ±2) that best matches the gyro at
+    i + s to the optical rate at i (the truth's central difference, in the sensor frame;
+    least squares over the samples whose truth and neighbours are known)."""
+    from imucal.algo import quaternion as quat
+
+    ok = np.all(np.isfinite(q_true), axis=1)
+    q = np.where(ok[:, None], q_true, [1.0, 0.0, 0.0, 0.0])
+    w = np.zeros_like(gyro)
+    w[1:-1] = quat.to_rotvec(quat.multiply(quat.conjugate(q[:-2]), q[2:])) * rate_hz / 2.0
+    good = np.zeros(len(q), bool)
+    good[3:-3] = (ok[:-2] & ok[1:-1] & ok[2:])[2:-2]
+    best, lag = np.inf, 0.0
+    for s in np.round(np.arange(-2.0, 2.001, 0.1), 1):
+        j = int(np.floor(s))
+        fr = s - j
+        g = (1.0 - fr) * np.roll(gyro, -j, axis=0) + fr * np.roll(gyro, -(j + 1), axis=0)
+        e = float(np.mean(np.sum((g[good] - w[good]) ** 2, axis=1)))
+        if e < best:
+            best, lag = e, float(s)
+    return lag
+
+
+def aligned_rmse_deg(q: np.ndarray, q_true: np.ndarray, mask: np.ndarray, shift: float
+                     ) -> float:
+    """Inclination RMSE (deg) of ``q`` at sample i against the truth's vertical at i + shift
+    (linear interpolation between its samples, renormalised), over ``mask`` where both
+    neighbours are known."""
+    from imucal.algo.attitude import kernels
+
+    ok = np.all(np.isfinite(q_true), axis=1)
+    up_t = kernels.up_in_sensor(np.where(ok[:, None], q_true, [1.0, 0.0, 0.0, 0.0]))
+    up = kernels.up_in_sensor(np.ascontiguousarray(q, float))
+    j = int(np.floor(shift))
+    fr = shift - j
+    n = len(up)
+    i = np.arange(max(0, -j), min(n, n - j - 1))
+    i = i[mask[i] & ok[i + j] & ok[i + j + 1]]
+    u_t = (1.0 - fr) * up_t[i + j] + fr * up_t[i + j + 1]
+    u_t /= np.linalg.norm(u_t, axis=1, keepdims=True)
+    u = up[i]
+    ang = np.arctan2(np.linalg.norm(np.cross(u, u_t), axis=1), np.sum(u * u_t, axis=1))
+    return float(np.degrees(np.sqrt(np.mean(ang ** 2))))
+
+
 def broad(use_ahrs: bool) -> None:
     names = list(IMUCAL) + (["madgwick (ahrs)", "mahony (ahrs)"] if use_ahrs else [])
     rows = []
+    aligned_rows = []
     best_compl = []
     for d, q_true, mask in trials():
         row = {}
+        lag = truth_lag_samples(d.gyro, q_true, d.rate_hz)
+        shift = 0.5 - lag  # the attitude at k holds the rate of sample k: half a sample early
+        arow: dict[str, float] = {"lag": lag, "shift": shift}
         for name, s in IMUCAL.items():
-            row[name] = inclination_rmse_deg(fuse(d, s).q, q_true, mask)
+            q = fuse(d, s).q
+            row[name] = inclination_rmse_deg(q, q_true, mask)
+            arow[name] = aligned_rmse_deg(q, q_true, mask, shift)
         best_compl.append([inclination_rmse_deg(
             fuse(d, fuse_settings("complementary", gain=k)).q, q_true, mask)
             for k in (0.9, 0.95, 0.98, 0.99, 0.995, 0.998)])
@@ -120,6 +183,7 @@ def broad(use_ahrs: bool) -> None:
             row["mahony (ahrs)"] = inclination_rmse_deg(
                 Mahony(gyr=d.gyro, acc=d.accel, frequency=d.rate_hz).Q, q_true, mask)
         rows.append((d.name, row))
+        aligned_rows.append((d.name, arow))
     print("BROAD, inclination RMSE (deg) over the movement samples")
     short = [n.replace(" (online)", "").replace(" (offline)", "-off")[:13] for n in names]
     print(f"{'trial':34s} " + " ".join(f"{s:>13s}" for s in short))
@@ -136,11 +200,37 @@ def broad(use_ahrs: bool) -> None:
         q, v = row["quaternion"], row["vqf (online)"]
         print(f"  {name[:34]:34s} {'yes' if s <= vo else 'NO ':3s} ({s / vo:.4f})  "
               f"{'yes' if q <= 1.1 * v else 'NO ':3s} ({q / v:.4f})")
+    _print_aligned(aligned_rows, rows)
     print(f"targets: smoother {mean['smoother']:.3f} < VQF offline {mean['vqf (offline)']:.3f}: "
           f"{mean['smoother'] < mean['vqf (offline)']}; quaternion {mean['quaternion']:.3f} ≤ "
           f"1.1 × VQF online {mean['vqf (online)']:.3f}: "
           f"{mean['quaternion'] <= 1.1 * mean['vqf (online)']}; compensation beats the best "
           f"complementary: {mean['compensation 3rd'] < bc.min()}")
+
+
+def _print_aligned(aligned: list[tuple[str, dict]], raw: list[tuple[str, dict]]) -> None:
+    """imucal's methods against BROAD's truth moved by its lag (module docstring), and the
+    smoother against offline VQF per trial, raw and aligned."""
+    names = list(IMUCAL)
+    short = [n.replace(" (online)", "").replace(" (offline)", "-off")[:13] for n in names]
+    print("BROAD aligned: the same, against the truth moved by the lag estimated per trial from "
+          "the gyro and the optical rate (the same shift for every method)")
+    print(f"{'trial':26s} {'lag':>4s} {'shift':>5s} " + " ".join(f"{s:>13s}" for s in short))
+    for name, row in aligned:
+        print(f"{name[:26]:26s} {row['lag']:+4.1f} {row['shift']:+5.1f} "
+              + " ".join(f"{row[n]:13.3f}" for n in names))
+    print(f"{'mean':37s}"
+          + " ".join(f"{float(np.mean([r[n] for _, r in aligned])):13.3f}" for n in names))
+    print("per trial: smoother / offline VQF, raw and aligned")
+    for (name, row), (_, arow) in zip(raw, aligned, strict=True):
+        s, vo = row["smoother"], row["vqf (offline)"]
+        sa, va = arow["smoother"], arow["vqf (offline)"]
+        print(f"  {name[:34]:34s} raw {s:.4f} / {vo:.4f} {'yes' if s <= vo else 'NO ':3s} "
+              f"({s / vo:.4f})   aligned {sa:.4f} / {va:.4f} {'yes' if sa <= va else 'NO ':3s} "
+              f"({sa / va:.4f})")
+    nr = sum(r["smoother"] <= r["vqf (offline)"] for _, r in raw)
+    na = sum(r["smoother"] <= r["vqf (offline)"] for _, r in aligned)
+    print(f"  smoother ≤ offline VQF: raw {nr}/{len(raw)}, aligned {na}/{len(aligned)} trials")
 
 
 def speed(n: int) -> None:
@@ -381,10 +471,13 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
          oracle: bool = False, truth_sigma: np.ndarray | None = None,
          sim: Any = None) -> dict:
     row: dict[str, Any] = {}
+    z_est: dict[str, np.ndarray] = {}  # the z bias estimates (in-flight drift, _print_z_drift)
     for m in COMPARED:
         t0 = time.perf_counter()
         r = fuse(d, fuse_settings(m))
         el = time.perf_counter() - t0
+        if m in ("vqf", "quaternion") and r.bias is not None and np.ndim(r.bias) == 2:
+            z_est[m] = np.asarray(r.bias)[:, 2]
         row[m] = (inclination_rmse_deg(r.q, q_true, mask), _yaw_drift_deg(r.q, q_true),
                   _bias_error(r.bias, d.t, truth_bias), d.n / el,
                   _right_or_abstains(r, d.t, truth_bias))
@@ -411,7 +504,90 @@ def _row(d: ImuData, q_true: np.ndarray, truth_bias: np.ndarray, mask=None,
                         noise_yaw_sigma_deg(d, rest_s) if rest_s > 0 else float("nan"),
                         *_strapdown_floors(d, q_true, wb))
         row["held_start"] = _held_start_yaw_deg(d, q_true, wb, fr) if rest_s > 0 else None
+        if rest_s > 0 and len(z_est) == 2:
+            j = fr[1] - 1  # the end of the still start
+            ps_yaw, ps_z = _perfect_start_yaw_deg(d, q_true, wb, fr)
+            row["z_drift"] = (wb[-1, 2] - wb[j, 2], truth_bias[-1, 2] - truth_bias[j, 2],
+                              z_est["vqf"][-1] - z_est["vqf"][j],
+                              z_est["quaternion"][-1] - z_est["quaternion"][j],
+                              ps_z[-1] - ps_z[j], ps_yaw)
     return row
+
+
+def _perfect_start_yaw_deg(d: ImuData, q_true: np.ndarray, wb: np.ndarray,
+                           rest: tuple[int, int]) -> tuple[float, np.ndarray]:
+    """The quaternion method as ``fuse`` runs it (its settings, temperature, start attitude),
+    but started from the whole bias ``wb`` exactly — its mean over the first second of the
+    still start ``rest`` ([0, j) rows: the filter's start is its first sample's, and a drone
+    idling before take-off warms up through its still start), σ 0.02 mrad/s on each axis — in
+    place of the still start's estimate, and then learning as it does: its yaw drift (deg) and
+    its z bias estimate (N). What the recording's own information does to the bias with a
+    perfect start: the yaw the learning costs or saves, the start's estimate left out."""
+    from unittest import mock
+
+    import imucal.analysis.fuse as fuse_mod
+
+    own = fuse_mod.run_quaternion_filter
+    b0 = wb[:max(min(rest[1], int(round(d.rate_hz))), 1)].mean(axis=0)
+
+    def perfect(*args, **kw):
+        kw["b0"], kw["b0_sigma"] = b0, np.full(3, PERFECT_START_SIGMA_RAD_S)
+        return own(*args, **kw)
+
+    with mock.patch.object(fuse_mod, "run_quaternion_filter", perfect):
+        r = fuse(d, fuse_settings("quaternion"))
+    assert r.bias is not None
+    return _yaw_drift_deg(r.q, q_true), np.asarray(r.bias)[:, 2]
+
+
+PERFECT_START_SIGMA_RAD_S = 2e-5
+"""The σ :func:`_perfect_start_yaw_deg` gives its exact start (0.02 mrad/s: the whole bias's own
+rate random walk over a still start of a few seconds, 2e-5 rad/s²/√Hz · √4 s, is twice that)."""
+
+
+Z_DRIFT_BINS = (0.0, 0.15, 0.4, 0.8, np.inf)
+"""|in-flight drift of the whole z bias| bins (mrad/s) of :func:`_print_z_drift`."""
+
+
+def _print_z_drift(rows: list[tuple[str, dict]]) -> None:
+    """Per case the z bias's drift in flight (sensor z, the end of the still start to the end):
+    the whole bias's, its temperature part (the simulator's truth), VQF's and the quaternion
+    filter's change of estimate, and the quaternion filter's with a perfect start
+    (:func:`_perfect_start_yaw_deg`); then per scenario the least-squares slope of each
+    change on the whole bias's drift (1: follows it, 0: holds its start) and the yaw wins
+    (quaternion ≤ VQF) by the drift's size (:data:`Z_DRIFT_BINS`)."""
+    zr = [(n, r) for n, r in rows if r.get("z_drift") is not None]
+    if not zr:
+        return
+    print("in-flight drift of the z gyro bias (sensor z, mrad/s, from the end of the still start "
+          "to the end): the whole bias's (whole_bias), its temperature part (the truth), the "
+          "change of VQF's estimate and the quaternion filter's, and the quaternion filter's "
+          "started from the whole bias exactly (_perfect_start_yaw_deg) with its yaw beside "
+          "the two yaws")
+    print(f"  {'case':28s} {'whole':>7s} {'temp.':>7s} {'VQF':>7s} {'quat.':>7s} {'perfect':>8s}"
+          f"   {'yaw VQF':>7s} {'quat.':>6s} {'perfect start':>13s}")
+    for name, row in zr:
+        w, tp, v, q, ps, py = row["z_drift"]
+        print(f"  {name[:28]:28s} {w * 1e3:7.3f} {tp * 1e3:7.3f} {v * 1e3:7.3f} {q * 1e3:7.3f} "
+              f"{ps * 1e3:8.3f}   {row['vqf'][1]:7.2f} {row['quaternion'][1]:6.2f} {py:13.2f}")
+    for kind in dict.fromkeys(n.split()[0] for n, _ in zr):
+        z = np.array([r["z_drift"] for n, r in zr if n.split()[0] == kind])
+        yq = np.array([r["quaternion"][1] for n, r in zr if n.split()[0] == kind])
+        yv = np.array([r["vqf"][1] for n, r in zr if n.split()[0] == kind])
+        w = z[:, 0]
+        den = float(np.sum((w - w.mean()) ** 2))
+
+        def slope(c: np.ndarray, w=w, den=den) -> float:
+            return float(np.sum((w - w.mean()) * (c - c.mean())) / den) if den > 0 else np.nan
+        bins = []
+        for lo, hi in zip(Z_DRIFT_BINS[:-1], Z_DRIFT_BINS[1:], strict=True):
+            m = (np.abs(w) * 1e3 >= lo) & (np.abs(w) * 1e3 < hi)
+            if m.any():
+                bins.append(f"[{lo:g}, {hi:g}) {int(np.sum(yq[m] <= yv[m]))}/{int(m.sum())}")
+        print(f"  {kind}: slope on the whole bias's drift — VQF {slope(z[:, 2]):.2f}, quaternion "
+              f"{slope(z[:, 3]):.2f}, perfect start {slope(z[:, 4]):.2f}; quaternion yaw ≤ VQF's "
+              f"by |drift| (mrad/s): " + ", ".join(bins) + f"; perfect start ≤ VQF "
+              f"{int(np.sum(z[:, 5] <= yv))}/{len(yv)}")
 
 
 def _held_start_yaw_deg(d: ImuData, q_true: np.ndarray, wb: np.ndarray,
@@ -516,6 +692,7 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
     if rows[0][1].get("whole") is not None:
         _print_whole(rows)
         _print_held(rows)
+        _print_z_drift(rows)
     for m in ("vqf", "vqf-offline"):
         covs = [row[f"coverage {m}"] for _, row in rows]
         print(f"{m}: its own bias σ (biasSigma, the worst direction's, fuse --json's sigma) "

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from imucal._memory import release
+from imucal.algo.median import median
 from imucal.algo.timebase import Timebase, fit_timebase
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
@@ -40,6 +41,44 @@ def is_session_file(path: Path) -> bool:
             return f.read(len(magic)) == magic
     except OSError:
         return False
+
+
+def _is_samples_csv(path: Path) -> bool:
+    """Text whose header names the contract's sample columns (units and separators as the CSV
+    reader takes them: imucal.io.output.csv_table_kind)."""
+    from imucal.io.file_magic import content_kind
+    from imucal.io.output import SAMPLES_CSV, csv_table_kind
+
+    if content_kind(path) != "text":
+        return False
+    kind = csv_table_kind(path)
+    return kind is not None and kind[0] == SAMPLES_CSV
+
+
+def reads_as_session(path: Path) -> bool:
+    """Whether the session reader takes ``path``: an MCAP by its magic (:func:`is_session_file`),
+    or a ``.mcap`` that is not a CSV of samples (the reader names its damage); a CSV saved as
+    ``.mcap`` is read as the CSV it is (docs/flight-logs.md)."""
+    return is_session_file(path) or (path.suffix.lower() == ".mcap" and
+                                      not _is_samples_csv(path))
+
+
+_LOG_SUFFIXES = {".ulg": "a PX4 ULog (it does not start with the ULog magic)",
+                 ".bin": "an ArduPilot DataFlash log (it does not start with an FMT record)"}
+
+
+def _refuse_text_log(path: Path) -> None:
+    """A ``.ulg`` / ``.bin`` of text that is no CSV of samples: neither reader takes it, and the
+    log reader's "cut short inside its format definitions" would send the user to copy it
+    again."""
+    from imucal.io.file_magic import content_kind
+    from imucal.io.imu_csv import REQUIRED
+
+    what = _LOG_SUFFIXES.get(path.suffix.lower())
+    if what is None or content_kind(path) != "text" or _is_samples_csv(path):
+        return
+    raise ImucalError(f"{path}: a text file, not {what}, nor an IMU CSV (its header must name "
+                      f"{', '.join(REQUIRED)}): give the log itself, or a contract CSV")
 
 
 def load_imu(path: str | Path, units: CsvUnits | None = None,
@@ -114,8 +153,9 @@ def _input_kind(path: Path, sel: SourceSelection) -> str:
                           "a session .mcap, a flight log (.ulg, .bin) or a contract .csv")
     if sel.imu not in (None, 0):
         raise ImucalError(f"{path}: --imu {sel.imu}: an imucal session or CSV holds one IMU")
-    if path.suffix.lower() == ".mcap" or is_session_file(path):
+    if reads_as_session(path):
         return "session"
+    _refuse_text_log(path)
     if sel.topic is not None:
         raise ImucalError(f"{path}: --topic {sel.topic}: a CSV has no topics (it holds one "
                           "IMU); omit --topic")
@@ -313,7 +353,7 @@ def config_doubt(session: Session) -> str | None:
     a = np.linalg.norm(raw[:, 0:3].astype(np.float64), axis=1) * (cfg.accel_scale / mpu6050.G0)
     w = np.linalg.norm(raw[:, 4:7].astype(np.float64), axis=1) * cfg.gyro_scale
     still = w < STILL_GYRO_RAD_S
-    g = float(np.median(a[still] if still.sum() >= 10 else a))
+    g = float(median(a[still] if still.sum() >= 10 else a))
     lo, hi = GRAVITY_BAND_G
     if lo <= g <= hi or g == 0.0:
         return None
@@ -411,7 +451,7 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
                 f"{path}: {name} reaches {peak:.4g} {unit}, beyond anything an MPU-6050 "
                 f"measures (±{ACCEL_LIMIT_G / 2:g} g, ±{GYRO_LIMIT_DPS / 2:g} deg/s): check "
                 f"{opt} and the ranges")
-    norm = float(np.median(np.linalg.norm(data.accel, axis=1))) / G0
+    norm = float(median(np.linalg.norm(data.accel, axis=1))) / G0
     if not 0.3 <= norm <= 3.0:
         hint = (f"--accel-range {u.accel_range}" if u.accel_unit == "counts"
                 else f"--accel-unit {u.accel_unit}")

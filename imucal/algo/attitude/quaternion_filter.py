@@ -153,7 +153,9 @@ class QuaternionFilterSettings:
     is 2e-5 rad/s²/√Hz ≈ 0.0011 deg/s/√s; 0.003 allows for a real unit's bias instability).
     bias_forgetting_s's 0.01 deg/s/√s let b wander 0.06 deg/s in 30 s, so a rest at two
     temperatures could not tell c·Δθ from wander and c was not learnt (the z bias of drone
-    seeds 1, 4, 9 ran 5–6.5 mrad/s off through the warm-up)."""
+    seeds 1, 4, 9 ran 5–6.5 mrad/s off through the warm-up). The simulator's own 0.0011 does not
+    help the yaw on its flights (seeds 0–51: ≤ VQF's on 41/52 against 42/52, seed 25 lost;
+    summed 99.8° against 98.7°)."""
     bias_vertical_forgetting: float = 1e-4
     """Weight of the pseudo-measurement pulling the unobservable (world-vertical) part of the
     bias to zero, relative to a motion measurement."""
@@ -194,7 +196,14 @@ class QuaternionFilterSettings:
     """See level_acc_mps2, s."""
     level_tilt_sigma_rad: float = 0.0015
     """1σ of an anchor's direction per horizontal axis, rad (the simulated flights' hovers:
-    median 0.6 mrad, largest 1.2 mrad off)."""
+    median 0.6 mrad, largest 1.2 mrad off). Their measured 1σ is smaller (flight seeds 0–19,
+    188 hovers: 0.62–0.65 mrad per axis; 0.39–0.52 mrad were an anchor the mean over its whole
+    steady run, median 2.7 s), but weighting the anchors by it does not help the yaw: flight
+    seeds 0–51, yaw ≤ VQF's on 42/52 at 1.5, 0.7 and 1.0 mrad alike (summed 98.7°, 91.8°,
+    94.4°), seeds 15 and 23 lost, 12 and 46 won at 0.7 — and seeds 2 and 6, where the whole
+    bias's z did not drift in flight (VQF holds its start there, and wins), worse: 0.66 →
+    1.02° and 1.05 → 1.15°. The anchors' vertical information is what moves the estimate
+    there (without anchors it stays within 0.16 mrad/s); more weight moves it further."""
     level_max_s: float = 60.0
     """Longest interval between two anchors that is used, s."""
     level_gyro_noise_dps_per_sqrt_hz: float = 0.005
@@ -266,7 +275,22 @@ tilt anchors and the turn's horizontal test on (DEFAULT_QUATERNION, which the sm
 passes start from, has them off). On the simulated flights (seeds 0–5 and 12–51, not the
 held-out 6–11): yaw ≤ VQF's on 37/46 against 32/46 without, the summed yaw 86.9° against
 98.7° (VQF 134.7°); the drones unchanged (their turning hovers are not steady enough to
-anchor)."""
+anchor).
+
+Where it loses to VQF (flight seeds 0–51: 2, 3, 6, 12, 24, 32, 38, 46, 48, 50), the whole
+bias's z drifted little in flight: VQF holds its start estimate (the slope of its in-flight
+change on that drift 0.09 over the 48 seeds where its estimate did not run off by 2 mrad/s
+or more, this filter's 0.31 over all 52), which wins where the drift is small — wins by
+|drift|: below 0.15 mrad/s 4/8, 0.15–0.4 8/10, 0.4–0.8 12/15, above 18/19. The yaw is the
+world-vertical bias error integrated (seeds 2, 3, 6 at 120 s: 0.60, 0.31, 1.03° against the
+yaw error's 0.58, 0.34, 1.05°), and the error is made in flight: started from the whole bias
+exactly, the filter loses all 10 still (yaw ≤ VQF's 40/52); what it learns of z in flight
+scatters by 0.25 mrad/s about 0.35 × the drift, where the drifts of 2, 3, 6 are 0.00–0.09
+mrad/s. Known exactly, the bias's
+temperature part alone (the simulator's truth) gives 1.21, 1.03, 0.38° there against
+VQF's 0.23, 0.32, 0.32°: on 2 and 3 the gyro's rate random walk cancelled the warm-up's
+trend, which six axes do not see in level flight (bench_attitude.py prints the drift per
+case)."""
 
 # indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
 _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
