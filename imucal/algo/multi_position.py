@@ -413,6 +413,100 @@ def fit_pose_stats(
     return result
 
 
+_WANDER_TAU2 = np.concatenate([[0.0], np.logspace(-3, 3, 25)])
+"""Grid of the iid scatter τ² the restricted likelihood is taken over, × the median noise
+floor of a pose mean."""
+_WANDER_Q2 = np.concatenate([[0.0], np.logspace(-4, 4, 161)])
+"""Grid of the random walk's rate q², × (median noise floor) / (the capture's span)."""
+WANDER_MIN_DOF = 6
+"""Residual degrees of freedom (poses − parameters) from which q² is the posterior mean; with
+fewer the likelihood's tail is too heavy for one, and q² is its maximum."""
+
+
+def _reml_wander(r: np.ndarray, j: np.ndarray, v: np.ndarray, s1: np.ndarray, v0: float,
+                 span_s: float) -> float:
+    """q² from the restricted likelihood of the residuals ``r`` (n) of a fit with design ``j``
+    (n×k), given the noise floor ``v`` (n) and the random walk's shape ``s1`` (n×n, for q² = 1),
+    with an iid scatter τ² beside it: the residuals projected onto the complement of the
+    design's columns, z = Kᵀr (KᵀJ = 0, so z = Kᵀε whatever the fit's weights), are normal with
+    covariance Kᵀ(diag(v) + τ²I + q²S)K. Over a grid of (τ², q²) (:data:`_WANDER_TAU2`,
+    :data:`_WANDER_Q2`), τ² integrated out, q² is its posterior mean for a prior flat in q (the
+    random walk's density, m/s²/√s): from one capture's 20–30 residuals the likelihood is wide
+    and skewed, and its maximum falls below the truth more often than not (12 simulated
+    captures: 58 % of the bias errors within 1σ, 81 % within 2σ, against 72 % and 94 % with
+    the mean). With fewer than :data:`WANDER_MIN_DOF` degrees of freedom: the maximum."""
+    n, k = j.shape
+    u, _, _ = np.linalg.svd(j, full_matrices=True)
+    kk = u[:, k:]
+    z = kk.T @ r
+    d0 = kk.T @ (v[:, None] * kk)
+    d1 = kk.T @ kk
+    d2 = kk.T @ s1 @ kk
+    taus = _WANDER_TAU2 * v0
+    qs = _WANDER_Q2 * v0 / span_s
+    cov = (d0[None, None] + taus[:, None, None, None] * d1[None, None]
+           + qs[None, :, None, None] * d2[None, None])
+    sign, logdet = np.linalg.slogdet(cov)
+    sol = np.linalg.solve(cov, np.broadcast_to(z, cov.shape[:-1])[..., None])[..., 0]
+    ll = np.where(sign > 0, -0.5 * (logdet + np.einsum("i,abi->ab", z, sol)), -np.inf)
+    if n - k < WANDER_MIN_DOF:
+        return float(qs[np.unravel_index(int(np.argmax(ll)), ll.shape)[1]])
+    like = np.exp(ll - ll.max()).sum(axis=0)[1:]  # τ² integrated out (q² = 0 has no mass
+    w = like * np.sqrt(qs[1:])  # under a prior flat in q); the log grid's dq ∝ q
+    return float((w * qs[1:]).sum() / w.sum())
+
+
+def bias_wander(fit: MultiPositionFit, stats: PoseStats, gravity: float, t_mid: np.ndarray,
+                dtemp: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """(9×9 covariance to add to ``fit.cov``, q²) for the accelerometer bias' random walk
+    during the capture, which the fit's covariance leaves out: it weights the pose means as
+    independent (noise floor + an iid scatter τ², :func:`fit_pose_stats`), while a bias that
+    wanders is shared by neighbouring poses and averages out far more slowly — and a bias
+    temperature slope fitted across a warming capture takes up its trend and extrapolates it.
+
+    Model: each pose mean's residual holds aᵢ·W(tᵢ) (aᵢ the residual's gradient with respect
+    to the reading, W a random walk of rate q² per axis from the recording's start,
+    Cov(W(tᵢ), W(tⱼ)) = q²·min(tᵢ, tⱼ)·I: the bias is the one at the start, as the simulator's
+    truth), beside the noise floor and an iid scatter τ². q² is estimated from the residuals'
+    restricted likelihood (:func:`_reml_wander`), and the random walk's share of the
+    parameters' covariance is q²·G·S·Gᵀ, G = (JᵀWJ)⁻¹JᵀW the fit's weighted least-squares gain,
+    S_ij = aᵢ·aⱼ·min(tᵢ, tⱼ): the slope's confounding is included (J holds its columns).
+    ``t_mid``: each pose's centre time, s from the start."""
+
+    t = np.asarray(t_mid, float)
+    n = len(stats.mean)
+    dt = None if dtemp is None else np.asarray(dtemp, float)
+    p = np.concatenate([fit.bias, fit.scale, fit.angles])
+    means = stats.mean if dt is None else stats.mean - dt[:, None] * fit.temp_coef
+    free = free_parameters(fit.model)
+    _, jac = jacobian(p, means)
+    if dt is not None:
+        jac = np.hstack([jac, jac[:, :3] * dt[:, None]])
+        free = np.concatenate([free, np.ones(3, bool)])
+    k = int(free.sum())
+    if n - k < 3 or not np.all(np.isfinite(t)):
+        return np.zeros((9, 9)), 0.0
+    w_lr = np.maximum(stats.blocks - 1, 0)
+    pooled = (np.tensordot(w_lr, stats.long_run_cov, axes=1) / w_lr.sum() if w_lr.sum() > 0
+              else np.tensordot(stats.count, stats.cov, axes=1) / stats.count.sum())
+    v = _floor_weights(p, stats, pooled)
+    wts = 1.0 / (v + fit.between_pose_sigma ** 2)
+    j = jac[:, free]
+    try:
+        g_free = np.linalg.solve((j * wts[:, None]).T @ j, (j * wts[:, None]).T)
+    except np.linalg.LinAlgError:
+        return np.zeros((9, 9)), 0.0
+    c = np.linalg.inv(forward_matrix(p[3:6], p[6:9]))
+    u = (means - p[:3]) @ c.T
+    a = (u / np.linalg.norm(u, axis=1, keepdims=True)) @ c
+    s1 = (a @ a.T) * np.minimum.outer(t, t)
+    r = residuals(p, means, gravity)
+    q2 = _reml_wander(r, j, v, s1, float(np.median(v)), max(float(t.max()), 1e-9))
+    add = np.zeros((len(free), len(free)))
+    add[np.ix_(free, free)] = q2 * (g_free @ s1 @ g_free.T)
+    return add[:9, :9], float(q2)
+
+
 def fit_poses(
     poses: list[np.ndarray],
     gravity: float,

@@ -720,13 +720,22 @@ def _multi(data: ImuData, ivs: list[StillInterval], g: float, start,
         if warm is not None and (warm.candidates[warm.model].bic
                                  < choice.candidates[choice.model].bic):
             choice = warm
+    wander = np.zeros((9, 9))
+    if ACCEL_BIAS_WANDER:
+        # the bias' random walk during the capture, shared by neighbouring poses (T9-11)
+        t_mid = np.array([0.5 * (data.t[iv.start] + data.t[iv.stop - 1]) for iv in ivs])
+        wander, _ = mp.bias_wander(choice.fit, stats, g, t_mid - float(data.t[0]),
+                                   dtemp if choice.fit.temp_coef is not None else None)
+        choice.fit.cov = choice.fit.cov + wander
     if dtemp is not None and choice.fit.temp_coef is None:
         # the drift is not modelled: widen the biases' 1σ by what a bias slope within the
         # datasheet's bound could leave over the poses' temperatures
         extra = (np.array(ACCEL_TEMPCO_BOUND_MG_PER_C) * 1e-3 * mpu6050.G0
                  * float(np.sqrt(np.mean(dtemp**2))))
         cov = choice.fit.cov.copy()
-        cov[[0, 1, 2], [0, 1, 2]] += extra**2
+        # an unmodelled drift reads as a wander too: the larger of the two, not both
+        ii = [0, 1, 2]
+        cov[ii, ii] += np.maximum(extra**2 - wander[ii, ii], 0.0)
         choice.fit.cov = cov
         choice.reason += (f"; the temperature changed by {span:.1f} °C across the poses and "
                           "too few poses determine a bias slope: the biases' 1σ is widened by "
@@ -760,6 +769,9 @@ def _multi(data: ImuData, ivs: list[StillInterval], g: float, start,
     return choice.fit, choice.model, reason, choice.advice, cands
 
 
+ACCEL_BIAS_WANDER = True
+"""Whether the accelerometer's 1σ includes the bias' random walk during the capture
+(:func:`imucal.algo.multi_position.bias_wander`); False gives the fit's covariance alone."""
 ACCEL_TEMPCO_BOUND_MG_PER_C = (0.5, 0.5, 0.86)
 """Bound on the accelerometer bias' temperature slope per axis (MPU-6050 datasheet zero-g
 change over temperature), mg/°C."""
