@@ -2,7 +2,8 @@
 
 Every ``sensor_msgs/msg/Imu`` topic is a source (instances in topic order). ROS body frames are
 FLU (REP 103: x forward, y left, z up), which reads +g on z flat like imucal's sensor frame, so the
-vectors are taken as they are. Time is ``header.stamp`` (the log time where stamps are zero).
+vectors are taken as they are. Time is ``header.stamp`` (the log time where stamps are zero, or
+the same on every message).
 An orientation the IMU reports (``orientation_covariance[0] != −1``, REP 145: sensor → ENU) is
 the log's attitude reference.
 """
@@ -135,6 +136,12 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                 if stamp.size and (stamp == 0).all():
                     stamp = np.array(log_ns, np.int64)
                     notes.append(f"{topic}: header stamps are zero; using the bag's log times")
+                elif stamp.size > 1 and (stamp == stamp[0]).all():
+                    # a driver that fills the header once: no more time than a zero stamp
+                    notes.append(f"{topic}: header.stamp is {int(stamp[0]) // 1_000_000_000}."
+                                 f"{int(stamp[0]) % 1_000_000_000:09d} s on every message (the "
+                                 "driver does not stamp its samples); using the bag's log times")
+                    stamp = np.array(log_ns, np.int64)
                 base = int(stamp.min()) if stamp.size else 0
                 t = (stamp - base) * 1e-9
                 rate, dur, gaps = describe_stream(np.sort(t))
