@@ -118,7 +118,7 @@ def test_reference_on_the_csv_inputs_own_clock(tmp_path):
     off = tmp_path / "ref_off.csv"
     write_reference_csv(off, data.t[k:] + 1000.0, data.truth_q[k:])
     r = run_here("fuse", str(late), "--reference", str(off), check=False)
-    assert r.returncode == 2 and "input's own clock (t = 10.2453" in r.stderr, r.stderr
+    assert r.returncode == 2 and "input's own clock (t = 10.245296" in r.stderr, r.stderr
 
 
 def test_reference_clock_convention_is_the_default(tmp_path):
@@ -205,3 +205,24 @@ def test_reference_rows_without_a_quaternion_are_unknown(tmp_path):
     holes.write_text("\n".join(lines) + "\n")
     r = run_here("fuse", str(flight), "--reference", str(holes), check=False)
     assert r.returncode == 2 and "line 3002, column qw is not a number ('abc')" in r.stderr
+
+
+def test_a_unix_clock_is_printed_to_the_microsecond(tmp_path):
+    """Finding T9-22: a logger and a reference on the Unix clock (t ≈ 1.7e9 s) were read right
+    but the note printed "t = 1.7e+09 … 1.7e+09 s, so 1.7e+09 s is taken off": start, end and
+    offset the same. Now to the µs, trailing zeros dropped."""
+    from imucal.analysis.fuse import clock_text
+    from imucal.io.imu_csv import write_imu_csv
+
+    assert clock_text(1700000000.123456) == "1700000000.123456"
+    assert clock_text(10.2453) == "10.2453" and clock_text(5.0) == "5" and clock_text(0.0) == "0"
+    data = load_imu(Path(__file__).resolve().parents[1] / "sample_logs" / "flight.mcap")
+    epoch = 1700000000.123456
+    csv, ref = tmp_path / "epoch.csv", tmp_path / "ref_epoch.csv"
+    write_imu_csv(csv, dataclasses.replace(data, t=data.t + epoch))
+    write_reference_csv(ref, data.t + epoch, data.truth_q)
+    r = run_here("fuse", str(csv), "--reference", str(ref), "--method", "smoother")
+    end = clock_text(epoch + float(data.t[-1]))
+    assert (f"own clock (t = 1700000000.123456 … {end} s, so 1700000000.123456 s is taken "
+            "off)") in r.stderr, r.stderr
+    assert end.startswith("1700000030.") and "e+09" not in r.stderr

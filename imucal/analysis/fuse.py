@@ -1008,19 +1008,28 @@ def reference_clock(data: ImuData, t_ref: np.ndarray, name: str,
     end = t0 + float(data.t[-1])
     note = messages.append if messages is not None else (lambda _m: None)
     if own >= zeroed + REFERENCE_CLOCK_MARGIN:
-        note(f"{name}: its t is read on {data.name}'s own clock (t = {t0:.6g} … {end:.6g} s, "
-             f"so {t0:.6g} s is taken off), not as seconds from its first sample: the samples "
-             f"within its times are {100 * own:.1f} % that way, {100 * zeroed:.1f} % as seconds "
-             "from the first sample (docs/conventions.md §3.2); if its t is seconds from the "
-             f"first sample, drop its rows after t = {float(data.t[-1]):.6g} s")
+        note(f"{name}: its t is read on {data.name}'s own clock (t = {clock_text(t0)} … "
+             f"{clock_text(end)} s, so {clock_text(t0)} s is taken off), not as seconds from "
+             f"its first sample: the samples within its times are {100 * own:.1f} % that way, "
+             f"{100 * zeroed:.1f} % as seconds from the first sample (docs/conventions.md "
+             "§3.2); if its t is seconds from the first sample, drop its rows after t = "
+             f"{clock_text(float(data.t[-1]))} s")
         return t_ref - t0
     if own > 0 and zeroed > 0 and own > zeroed - REFERENCE_CLOCK_MARGIN:
         note(f"{name}: its t is read as seconds from {data.name}'s first sample (the documented "
              f"convention, docs/conventions.md §3.2), though {data.name}'s own clock starts at "
-             f"{t0:.6g} s and would fit it about as well ({100 * own:.1f} % of the samples "
+             f"{clock_text(t0)} s and would fit it about as well ({100 * own:.1f} % of the samples "
              f"within its times against {100 * zeroed:.1f} %); if its t is on that clock, "
-             f"subtract {t0:.6g} from it")
+             f"subtract {clock_text(t0)} from it")
     return t_ref
+
+
+def clock_text(t_s: float) -> str:
+    """A time on an input's own clock for a message: to the µs, trailing zeros dropped, so
+    that start, end and offset of a clock in Unix seconds (1.7e9) stay apart (T9-22:
+    ``%g`` printed "1.7e+09 … 1.7e+09 s, so 1.7e+09 s is taken off")."""
+    text = f"{t_s:.6f}".rstrip("0").rstrip(".")
+    return "0" if text in ("", "-0") else text
 
 
 REFERENCE_UNIT_RATIO = 100.0
@@ -1064,8 +1073,8 @@ def reference_coverage_warning(data: ImuData, q_ref: np.ndarray, name: str,
     if frac >= REFERENCE_COVERAGE_WARN and not (unknown_rows and 0 < frac < 1):
         return None
     if not ok.any():
-        own = f" or on the input's own clock (t = {data.t0_s:.6g} … " \
-            f"{data.t0_s + (data.t[-1] if data.n else 0.0):.6g} s)" if data.t0_s else ""
+        own = f" or on the input's own clock (t = {clock_text(data.t0_s)} … " \
+            f"{clock_text(data.t0_s + (data.t[-1] if data.n else 0.0))} s)" if data.t0_s else ""
         raise ImucalError(f"{name}: no sample of the session lies within its times; its t must "
                           "be seconds from the session's first sample (t = 0 … "
                           f"{data.t[-1] if data.n else 0.0:.1f} s){own}")
