@@ -85,7 +85,8 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
             q_true: np.ndarray | None = None,
             progress: Callable[[str], None] | None = None,
             table_only: bool = False,
-            calibration_settings: CalibrationSettings | None = None) -> ReportContent:
+            calibration_settings: CalibrationSettings | None = None,
+            reference_given: bool = False) -> ReportContent:
     """Run what the session supports: calibration when it holds still poses, drift and noise
     (and the temperature model when the temperature changed by ≥ 10 °C) when it is still,
     attitude (and a gain sweep against truth) when it moves. ``table_only``: only what the
@@ -94,7 +95,9 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
     the temperature model or the sweep, which only the HTML and the summary show (issue 19
     item 1: a still hour's Allan deviation was most of the CSV's time and memory).
     ``calibration_settings``: the calibration tried (``report --gravity/--latitude``; default
-    imucal calibrate's)."""
+    imucal calibrate's). ``reference_given``: the user gave a reference (``--reference``): the
+    attitude is computed and scored against it whatever the recording does (a still one
+    too, finding T9-17: the reference was read, warned about and dropped)."""
     # drift (numba's Allan kernels) and the sweep imported where they run: ``report -o x.csv``
     # of a still recording loads neither numba nor scipy (issue 19 items 1 and 3)
     from imucal.analysis.fuse import fuse, inclination_rmse_deg, quasi_static
@@ -136,7 +139,8 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
     if attitude is not None:
         content.fused.append((attitude, inclination_rmse_deg(attitude.q, q_true)
                               if q_true is not None else None))
-    elif method is not None or moving or (q_true is not None and raw.log_info is not None):
+    elif method is not None or moving or (q_true is not None and (
+            reference_given or raw.log_info is not None)):
         step("attitude")
         r = fuse(data, fuse_settings(method) if method is not None else DEFAULT_FUSE)
         content.fused.append((r, inclination_rmse_deg(r.q, q_true) if q_true is not None

@@ -142,7 +142,7 @@ def report_cmd(
     content = analyse(raw, info=info, calibration=cal, attitude=att,
                       method=None if method is None else method.value,
                       q_true=q_true, table_only=suffix == ".csv" and summary is None,
-                      calibration_settings=cal_settings)
+                      calibration_settings=cal_settings, reference_given=reference is not None)
     if content.calibration_warning:
         from imucal.commands.common import warn
 
