@@ -300,15 +300,64 @@ def check_reference_vertical(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndar
                            limit_deg, doubt)
 
 
+RATE_DISAGREE = 0.5
+"""A reference whose rates (from its consecutive attitudes) differ from the gyro's, less its
+median offset (the bias), by more than this share of their own motion (RMS of both) is warned:
+of this recording they differ by its noise and scale error (3 % on simulated flights, drones and
+a hand-held recording), of another by more than their motion (110–480 %; session 9 T9-16)."""
+RATE_MIN_MOTION_DPS = 5.0
+"""… judged only when the reference turns by at least this RMS, deg/s, over at least
+:data:`RATE_MIN_S` of samples (a still one says nothing of whose it is)."""
+RATE_MIN_S = 10.0
+
+
+def check_reference_rates(gyro: np.ndarray, t: np.ndarray, q_ref: np.ndarray,
+                          name: str) -> str | None:
+    """The warning (or None) for a reference whose rotation does not follow the gyro's: the
+    body rates its attitude implies (from consecutive quaternions, sensor frame) against the
+    gyro's, both known at neighbouring samples, the gyro less its median offset from them (its
+    bias): RMS of the difference over RMS of the reference's rates beyond
+    :data:`RATE_DISAGREE`. Both rest level at the start when a reference of another flight is
+    scored, which the vertical checks then pass (session 9 T9-16)."""
+    known = np.all(np.isfinite(q_ref), axis=1)
+    pair = known[:-1] & known[1:]
+    dt = np.diff(t)
+    pair &= dt > 0
+    if float(dt[pair].sum()) < RATE_MIN_S:
+        return None
+    q = quat.normalize(np.where(known[:, None], q_ref, [1.0, 0.0, 0.0, 0.0]))
+    w = quat.to_rotvec(quat.multiply(quat.conjugate(q[:-1]), q[1:]))[pair] / dt[pair, None]
+    g = 0.5 * (gyro[:-1] + gyro[1:])[pair]
+    diff = g - w
+    diff -= np.median(diff, axis=0)
+    motion = float(np.sqrt(np.mean(np.sum((w - np.median(w, axis=0)) ** 2, axis=1))))
+    if np.degrees(motion) < RATE_MIN_MOTION_DPS:
+        return None
+    ratio = float(np.sqrt(np.mean(np.sum(diff ** 2, axis=1)))) / motion
+    if not ratio > RATE_DISAGREE:
+        return None
+    return (f"{name}: its rotation does not follow the gyro's: the rates its attitude implies "
+            f"differ from the gyro's by {100 * ratio:.0f} % of their motion (RMS over "
+            f"{float(dt[pair].sum()):.1f} s, the gyro's offset removed; a reference of this "
+            "recording differs by a few per cent): is it this recording's, with the sensor "
+            "mounted as recorded? Its inclination RMSE measures that disagreement")
+
+
 def check_reference(accel: np.ndarray, q_ref: np.ndarray, rest: np.ndarray, rate_hz: float,
-                    name: str) -> str | None:
+                    name: str, gyro: np.ndarray | None = None,
+                    t: np.ndarray | None = None) -> str | None:
     """Every check of a reference (N×4 on the data's samples, NaN where unknown) against the
     recording: at the rests (:func:`check_reference_vertical`), then on the low-passed
     directions over the whole recording (:func:`check_reference_motion`: the rest check's
-    rule when there is no rest, and the x-flip). Raises ImucalError when a common other
-    convention fits clearly; the warning (or None) otherwise, at most one."""
+    rule when there is no rest, and the x-flip), then, given the ``gyro`` and the samples'
+    ``t``, its rates against the gyro's (:func:`check_reference_rates`). Raises ImucalError
+    when a common other convention fits clearly; the warning (or None) otherwise, at most
+    one."""
     w = check_reference_vertical(accel, q_ref, rest, float(rest.sum()) / rate_hz, name)
     if w:
         return w
     rest_checked = vertical_disagreement(accel, q_ref, rest) is not None
-    return check_reference_motion(accel, q_ref, rate_hz, name, rest_checked)
+    w = check_reference_motion(accel, q_ref, rate_hz, name, rest_checked)
+    if w or gyro is None or t is None:
+        return w
+    return check_reference_rates(gyro, t, q_ref, name)

@@ -95,6 +95,12 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
                                                                             ".htm"):
         raise ImucalError("-o must end in .csv or .html")
     files = expand_inputs(sessions)
+    ref = options.get("reference")
+    if ref is not None and str(ref) != "log" and len(files) > 1:  # session 9 T9-16
+        raise ImucalError(f"--reference {ref} is one recording's reference, and batch gives its "
+                          f"options to every file ({len(files)} here): score each file alone "
+                          f"(`imucal {command} FILE --reference {ref}`), or give --reference log "
+                          "(each flight log's own attitude)")
     inputs = [*files, *(v for v in options.values() if isinstance(v, Path))]
     reports = None
     if command == "report":

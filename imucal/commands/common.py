@@ -291,7 +291,7 @@ def _vertical(data: ImuData, q: np.ndarray, name: str, **attitude: Any) -> None:
         w = check_reference_vertical(data.accel, q, rest, float(rest.sum()) / data.rate_hz,
                                      name, **attitude)
     else:
-        w = check_reference(data.accel, q, rest, data.rate_hz, name)
+        w = check_reference(data.accel, q, rest, data.rate_hz, name, data.gyro, data.t)
     if w:
         warn(w)
         data.load_warnings.append(w)
