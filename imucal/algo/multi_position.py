@@ -13,7 +13,7 @@ r_i = ‖C·(l_i − b)‖ − g, with an analytic Jacobian; the covariance is �
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -477,8 +477,10 @@ class ModelCandidate:
     """χ² against the noise floor + k·ln(poses)."""
     identifiable: bool
     weak: list[str]
-    """Parameters the poses do not determine (names of PARAMS)."""
+    """Parameters the poses' geometry does not separate (names of PARAMS): more poses fix it."""
     why: str
+    loose: list[str] = field(default_factory=list)
+    """Parameters separated but with a 1σ beyond MAX_SIGMA: the model does not fit the poses."""
 
 
 @dataclass
@@ -493,18 +495,30 @@ class ModelChoice:
 
 def weak_parameters(result: MultiPositionFit) -> list[str]:
     """Free parameters of a fit that its poses do not determine (variance inflation or 1σ)."""
+    confounded, loose = weak_parameter_kinds(result)
+    return [p for p in PARAMS if p in confounded or p in loose]
+
+
+def weak_parameter_kinds(result: MultiPositionFit) -> tuple[list[str], list[str]]:
+    """(the free parameters the poses' geometry does not separate — variance inflation over
+    :data:`MAX_VIF`, which more or other poses fix —, those separated but whose 1σ exceeds
+    :data:`MAX_SIGMA`: the fit leaves too large a residual, a model that does not describe
+    the sensor rather than missing poses; session 9 T9-10's neighbour T9-20)."""
     free = free_parameters(result.model)
+    names = [PARAMS[i] for i in np.flatnonzero(free)]
     cov = result.cov[np.ix_(free, free)]
     if not np.all(np.isfinite(cov)):
-        return [PARAMS[i] for i in np.flatnonzero(free)]
+        return names, []
     try:
         h = np.linalg.inv(cov)
     except np.linalg.LinAlgError:
-        return [PARAMS[i] for i in np.flatnonzero(free)]
+        return names, []
     vif = np.diag(cov) * np.diag(h)
     sig = np.sqrt(np.clip(np.diag(cov), 0, None))
-    bad = (vif > MAX_VIF) | (sig > MAX_SIGMA[free]) | ~np.isfinite(vif)
-    return [PARAMS[i] for i, b in zip(np.flatnonzero(free), bad, strict=True) if b]
+    confounded = (vif > MAX_VIF) | ~np.isfinite(vif)
+    loose = ~confounded & (sig > MAX_SIGMA[free])
+    return ([n for n, b in zip(names, confounded, strict=True) if b],
+            [n for n, b in zip(names, loose, strict=True) if b])
 
 
 def advice_for(weak: list[str]) -> list[str]:
@@ -539,13 +553,18 @@ def select_model(stats: PoseStats, gravity: float,
         except (np.linalg.LinAlgError, ValueError):
             cands[m] = ModelCandidate(m, None, math.inf, False, [], "the fit failed")
             continue
-        weak = weak_parameters(f)
-        ok = not weak and np.isfinite(f.normal_condition)
+        weak, loose = weak_parameter_kinds(f)
+        ok = not weak and not loose and np.isfinite(f.normal_condition)
         assert f.noise_floor_chi2 is not None  # fit_pose_stats always sets it
         bic = float(f.noise_floor_chi2) + (m + extra) * math.log(n)
-        why = (f"condition {f.normal_condition:.3g}" + ("" if ok else
-                                                         f"; not determined: {', '.join(weak)}"))
-        cands[m] = ModelCandidate(m, f, bic, ok, weak, why)
+        why = f"condition {f.normal_condition:.3g}"
+        if weak:
+            why += f"; not determined: {', '.join(weak)}"
+        if loose:  # the poses separate them; the model leaves too large a residual (T9-20)
+            why += (f"; {', '.join(loose)} {'is' if len(loose) == 1 else 'are'} determined "
+                    "but loose: the model does not fit the poses (their 1σ beyond "
+                    "2 mg / 1 % / 0.5°)")
+        cands[m] = ModelCandidate(m, f, bic, ok, weak, why, loose)
     good = [c for c in cands.values() if c.identifiable]
     if not good:
         smallest = cands[min(models)]
@@ -562,7 +581,10 @@ def select_model(stats: PoseStats, gravity: float,
     for c in sorted(cands.values(), key=lambda c: c.model):
         if c.model == best.model:
             continue
-        if not c.identifiable:
+        if not c.identifiable and c.loose and not c.weak:
+            parts.append(f"{c.model}: does not fit (BIC {c.bic - best.bic:+.1f} against it; "
+                         f"{c.why})")
+        elif not c.identifiable:
             parts.append(f"{c.model}: not identifiable ({c.why})")
         else:
             parts.append(f"{c.model}: BIC {c.bic - best.bic:+.1f} against it")

@@ -743,10 +743,10 @@ def _multi(data: ImuData, ivs: list[StillInterval], g: float, start,
             f"({choice.reason})")
     cands = {str(c.model): {"bic": None if not np.isfinite(c.bic) else c.bic,
                             "identifiable": bool(c.identifiable), "not_determined": c.weak,
-                            "why": c.why}
+                            "loose": c.loose, "why": c.why}
              for c in choice.candidates.values()}
     if 9 not in models and settings.model == "auto":
-        cands["9"] = {"bic": None, "identifiable": False, "not_determined": [],
+        cands["9"] = {"bic": None, "identifiable": False, "not_determined": [], "loose": [],
                       "why": f"{n} poses; the full model needs at least {settings.min_poses}"}
         choice.reason += (f"; 9: not tried ({n} poses, the full model needs "
                           f"{settings.min_poses}, --min-poses)")
