@@ -503,7 +503,7 @@ def weak_parameter_kinds(result: MultiPositionFit) -> tuple[list[str], list[str]
     """(the free parameters the poses' geometry does not separate — variance inflation over
     :data:`MAX_VIF`, which more or other poses fix —, those separated but whose 1σ exceeds
     :data:`MAX_SIGMA`: the fit leaves too large a residual, a model that does not describe
-    the sensor rather than missing poses; session 9 T9-10's neighbour T9-20)."""
+    the sensor rather than missing poses; session 9 T9-20)."""
     free = free_parameters(result.model)
     names = [PARAMS[i] for i in np.flatnonzero(free)]
     cov = result.cov[np.ix_(free, free)]
