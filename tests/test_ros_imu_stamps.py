@@ -160,3 +160,30 @@ def test_host_instants_keep_a_regular_recording_as_it_is():
             ).astype(np.uint64)
     assert np.abs(host_instants_ns(t, host) - host.astype(np.int64)).max() <= 1
     assert np.array_equal(host_instants_ns(t[:1], host[:1]), host[:1].astype(np.int64))
+
+
+def test_a_serial_capture_through_the_recorder_is_stamped_with_its_fitted_instants(tmp_path):
+    """capture's recorder (a binary sketch on a pseudo-terminal, its device clock the fake's):
+    the stamps are export's t on the host's clock, step by the sample period, and none is after
+    its line arrived — the arrivals themselves step by the reads' 0 to several ms."""
+    from fakes import FakeArduino
+
+    from imucal.device import capture as cap
+    from imucal.device.sources import SerialBinarySource
+
+    rng = np.random.default_rng(3)
+    raw = rng.integers(-2000, 2000, (3000, 7)).astype(np.int16)
+    fake = FakeArduino(raw, 1000.0)
+    fake.start()
+    src = SerialBinarySource(fake.port, 1_000_000, 4, 500, 2, 1000.0)
+    path = tmp_path / "cap.mcap"
+    cap.record(src, path, stop=lambda: not fake.is_alive() and src.ser.in_waiting == 0,
+               ros_imu=True)
+    fake.close()
+    stamps, logs = ros_stamps(path)
+    assert len(stamps) == 3000 and np.all(stamps <= logs)
+    t = load_imu(path).t
+    rel = (stamps - stamps[0]) * 1e-9
+    assert np.abs(rel - np.polyval(np.polyfit(t, rel, 1), t)).max() < 2e-6
+    assert np.std(np.diff(stamps)) < 0.1 * np.std(np.diff(logs)), \
+        (np.std(np.diff(stamps)), np.std(np.diff(logs)))
