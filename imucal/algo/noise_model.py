@@ -15,7 +15,10 @@ Which terms the data need is chosen over all 31 subsets by the Bayesian informat
 Neighbouring τ of an overlapping ADEV on a dense grid are strongly correlated, so the grid's χ²
 overstates the evidence: it is divided by κ = (points on the grid) / (independent estimates, one
 per two octaves spanned), and the parameter count is charged ln(independent estimates). The same κ
-inflates the covariance (JᵀWJ)⁻¹ from which each kept term's confidence interval comes.
+inflates the covariance (JᵀWJ)⁻¹ from which each kept term's confidence interval comes. Past a
+low-pass (τ_min > 0) the band-limit nuisance (below) enters that covariance even where the
+chosen model leaves it out: whether it is taken is decided on a few short τ and moves N by
+about 1 %, so N's interval must carry it (finding T9-15).
 
 Each term is one straight line on the log-log plot; N is that line read at τ = 1 s and K the +½
 line read at τ = 3 s, as the standard prescribes. The bias-instability guard stays: B is reported
@@ -406,9 +409,17 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
     cov = np.full((7, 7), np.nan)
     if keep.any():
         jk = jw[:, theta[mask] > 0]
+        if settings.tau_min_s > 0 and keep[_W] and not keep[_D] and not keep[_Q]:
+            # past a low-pass the fit may or may not take the band-limit deficit (the criterion
+            # decides on a few short τ, and N moves by ~1 % with it): its uncertainty is the
+            # white noise's too, so the nuisance enters the covariance even when left out
+            # (without it the 68 % interval held the truth on 39 % of simulated axes, T9-15)
+            w = jk[:, int(np.count_nonzero(keep[:_W]))] / basis[:, _W]
+            jk = np.column_stack([jk, basis[:, _D] * w])
         try:
             cov_k = kappa * np.linalg.inv(jk.T @ jk)
-            cov[np.ix_(keep, keep)] = cov_k
+            n_keep = int(np.count_nonzero(keep))
+            cov[np.ix_(keep, keep)] = cov_k[:n_keep, :n_keep]
         except np.linalg.LinAlgError:
             pass
     z = _normal_quantile(0.5 + settings.ci / 2)
