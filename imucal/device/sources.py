@@ -217,6 +217,33 @@ class SerialBinarySource:
             pass
 
 
+TEMP_STEP_COUNTS = 2.0
+"""TEMP_OUT moves by at most this many counts per line on average (0.006 °C; a board warming by
+1 °C/min at 10 Hz moves it 0.6)."""
+GYRO_STEP_COUNTS = 3.0
+"""A column moving by this many counts per line on average (and 3× the fourth) is no
+temperature: a still MPU-6050 at ±250 deg/s moves ≈ 5–7 (its noise, 0.03–0.05 deg/s rms, is
+4–6.5 counts; the mean step of white noise is 1.13× that)."""
+REGISTER_ORDER_NOTE = ("the lines hold seven values in the MPU-6050's register order, ax ay az "
+                       "temp gx gy gz (the fourth is steady like TEMP_OUT, the seventh moves "
+                       "like a gyro): read so; docs/serial-protocol.md")
+
+
+def register_order(values: list[tuple[int, ...]]) -> bool:
+    """Whether lines of seven values are ``ax ay az temp gx gy gz`` (a sketch dumping registers
+    0x3B–0x48) rather than the documented ``ax ay az gx gy gz temp`` (finding T9-21): the fourth
+    column steady as a temperature and within TEMP_OUT's span (−40…85 °C), the seventh moving
+    as no temperature does. Where both are steady (a still board at ±2000 deg/s) the order
+    cannot be told and the documented one stands."""
+    if len(values) < 5:
+        return False
+    a = np.asarray(values, float)
+    step = np.mean(np.abs(np.diff(a, axis=0)), axis=0)
+    t4 = mpu6050.temperature_c(a[:, 3])
+    return bool(step[3] <= TEMP_STEP_COUNTS and step[6] >= GYRO_STEP_COUNTS
+                and step[6] >= 3 * step[3] and np.all((t4 >= -40) & (t4 <= 85)))
+
+
 class SerialTextSource:
     """Lines of 6 or 7 integers (ax ay az gx gy gz [temp]) from any sketch; the user states the
     ranges and rate; counter and timestamps are the host's.
@@ -233,6 +260,8 @@ class SerialTextSource:
     the previous line's stamp, so the stamps strictly increase (finding T7-5); the line held back
     for the neighbour check keeps its own stamp."""
 
+    ORDER_LINES = 50
+    """Lines of seven values held before their order is judged (:func:`register_order`)."""
     SPIKE_COUNTS = 4096
     """A jump of 1/16 of the int16 span, away from both neighbours while they agree within half
     of it, is not motion but a corrupted digit."""
@@ -263,6 +292,10 @@ class SerialTextSource:
         self._restarted: set[tuple[int, int]] = set()
         self._parsed = False
         """A line has parsed as numbers (a sample, or a candidate for one)."""
+        self.register_order = False
+        """Seven values in the chip's register order, ax ay az temp gx gy gz (judged on the
+        first lines: :func:`register_order`)."""
+        self._order_told = False
         self._last_refused = ""
         self._bad_before = 0
         """Lines refused before the first that parsed (a sketch's banner): the first sample's
@@ -334,10 +367,16 @@ class SerialTextSource:
         raw = np.zeros((n, 7), np.int16)
         a = np.array([v for _, v, _s in rows], dtype=np.int64)
         raw[:, 0:3] = a[:, 0:3]
-        raw[:, 4:7] = a[:, 3:6]
         temperature = a.shape[1] == 7
-        if temperature:
-            raw[:, 3] = a[:, 6]  # (else 0 counts, no measurement: the session says so)
+        if temperature and self.register_order:  # ax ay az temp gx gy gz, as the chip has them
+            raw[:, 3:7] = a[:, 3:7]
+            if not self._order_told:
+                self._order_told = True
+                events = [*events, REGISTER_ORDER_NOTE]
+        else:
+            raw[:, 4:7] = a[:, 3:6]
+            if temperature:
+                raw[:, 3] = a[:, 6]  # (else 0 counts, no measurement: the session says so)
         counter = np.array([c for c, _, _s in rows], dtype=np.uint64).astype(np.uint32)
         dev = np.array([d for _, _, (d, _w) in rows], dtype=np.uint64)
         log = np.array([w for _, _, (_d, w) in rows], dtype=np.uint64)
@@ -348,26 +387,42 @@ class SerialTextSource:
                       "lines after it are kept as a new run"]
         return Chunk(raw, counter, dev, log, events, restarts, temperature)
 
+    def _layout(self) -> tuple[int, bool]:
+        """(fields per line, whether the first is a sample number) from the lines held."""
+        counts = [len(x) for _, x, _s in self._start]
+        layout = max(set(counts), key=counts.count)
+        firsts = [x[0] for _, x, _s in self._start if len(x) == layout]
+        sequence = layout in (7, 8) and len(firsts) >= 3 and all(
+            b - a == 1 for a, b in zip(firsts, firsts[1:], strict=False))
+        return layout, sequence
+
+    def _fix_layout(self) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:
+        """Fix the layout (and the order of seven values) on the lines held, then judge them."""
+        self.layout, self.sequence = self._layout()
+        if not self.sequence and self.layout == 8:
+            self.layout = -1  # 8 fields without a sequence column: not a known layout
+        if self.layout - int(self.sequence) == 7:
+            first = int(self.sequence)
+            values = [x[first:] for _, x, _s in self._start if len(x) == self.layout]
+            self.register_order = register_order(values)
+        start, self._start = self._start, []
+        out = []
+        for i, x, st in start:
+            out.extend(self._check(i, x, st))
+        return out
+
     def _check(self, index: int, v: tuple[int, ...], stamp: tuple[int, int]
                ) -> list[tuple[int, tuple[int, ...], tuple[int, int]]]:
         """Judge one parsed line (its arrival ``stamp``); returns the lines that are now
         accepted (counter, values, stamp)."""
         if self.layout is None:  # the first lines fix the layout
             self._start.append((index, v, stamp))
-            counts = [len(x) for _, x, _s in self._start]
             if len(self._start) < 5:
                 return []
-            self.layout = max(set(counts), key=counts.count)
-            firsts = [x[0] for _, x, _s in self._start if len(x) == self.layout]
-            self.sequence = self.layout in (7, 8) and len(firsts) >= 3 and all(
-                b - a == 1 for a, b in zip(firsts, firsts[1:], strict=False))
-            if not self.sequence and self.layout == 8:
-                self.layout = -1  # 8 fields without a sequence column: not a known layout
-            start, self._start = self._start, []
-            out = []
-            for i, x, st in start:
-                out.extend(self._check(i, x, st))
-            return out
+            layout, sequence = self._layout()
+            if layout - int(sequence) == 7 and len(self._start) < self.ORDER_LINES:
+                return []  # seven values: their order is judged on more lines
+            return self._fix_layout()
         if len(v) != self.layout:
             self.bad_lines += 1
             return []
@@ -462,10 +517,12 @@ class SerialTextSource:
         """The last lines, held back for the neighbour checks: accepted at the end (a jump of
         the sample number with nothing after it to judge it: taken as lines lost)."""
         rows = []
+        if self.layout is None and len(self._start) >= 5:  # a short recording of 7 values
+            rows = self._fix_layout()
         if self._jump is not None:
             jump, self._jump = self._jump, None
             self._last_seq = jump[0]
-            rows = self._accept(*jump)
+            rows += self._accept(*jump)
         if self._held is not None:
             held, self._held = self._held, None
             rows.append(held)
