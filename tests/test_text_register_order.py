@@ -70,3 +70,19 @@ def test_a_short_capture_of_seven_values_keeps_every_line():
     np.testing.assert_array_equal(raw, sent)
     raw, _ = _capture(_lines(sent, "documented"))
     np.testing.assert_array_equal(raw, sent)
+
+
+@pytest.mark.parametrize("line", [
+    "AcX = -1234 | AcY = 567 | AcZ = 16000 | Tmp = 24.71 | GyX = -300 | GyY = 12 | GyZ = 45",
+    "ax:-1234,ay:567,az:16000,gx:-300,gy:12,gz:45",
+])
+def test_labelled_sketch_output_is_refused_naming_the_format(line):
+    """The two most copied MPU-6050 sketch outputs, a name before every value: refused after
+    the first 100 lines with what they are and what to print instead."""
+    from imucal.device.sources import NoSamplesInLines
+
+    with pytest.raises(NoSamplesInLines) as err:
+        _capture([line + "\r\n"] * 120)
+    msg = str(err.value)
+    assert "each value has its name before it" in msg and "print the values alone" in msg
+    assert "\n" not in msg

@@ -28,6 +28,9 @@ TEXT_LINES_WITHOUT_SAMPLE = 100
 """Lines refused in a row before the first sample after which a text capture is refused: a
 sketch's banner is a few lines, this is a second of a sketch printing at 100 Hz."""
 _DECIMALS = re.compile(r"-?\d+\.\d+")
+_LABELLED = re.compile(r"[A-Za-z][A-Za-z_]*\s*[=:]\s*-?\d")
+"""A value with its name before it: 'AcX = -1234' (the Arduino playground's MPU-6050 sketch),
+'ax:-1234' (the Serial Plotter's labelled format)."""
 
 
 @dataclass
@@ -701,6 +704,12 @@ def _no_samples(n: int, line: str) -> str:
     """Why a text capture is refused when its first ``n`` lines hold no sample (``line``: the
     last of them)."""
     shown = line if len(line) <= 60 else line[:57] + "…"
+    if len(_LABELLED.findall(line)) >= 6:  # (finding T9-21)
+        return (f"the first {n} lines from the port hold no sample: each value has its name "
+                f"before it ({shown!r}: the Arduino playground's 'AcX = … | Tmp = …' or the "
+                "Serial Plotter's 'ax:…,ay:…'), while --format text reads the bare int16 counts; "
+                "print the values alone, ax ay az gx gy gz [temp] separated by spaces, tabs or "
+                "commas (one Serial.print per value, no names)")
     if len(_DECIMALS.findall(line)) >= 3:
         return (f"the first {n} lines from the port hold no sample: they hold decimal numbers "
                 f"({shown!r}), while --format text reads the raw int16 counts (ax ay az gx gy gz "
