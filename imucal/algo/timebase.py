@@ -22,17 +22,29 @@ class Timebase:
     residual_rms_s: float
     fitted: bool
     """True if t comes from the counter fit; False if the raw timestamps were used."""
+    note: str = ""
+    """What was wrong with the timestamps and what was done instead ("" when nothing was): a
+    clock that stood still or stepped coarsely (:func:`fit_advancing`), one that never
+    advanced."""
 
 
 def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray,
-                 host_stamped: bool = False) -> Timebase:
+                 host_stamped: bool = False, nominal_rate_hz: float = 0.0) -> Timebase:
     """Sample instants (s) from an unwrapped int64 counter and device timestamps (µs).
 
     Uses the counter fit when its residuals are below a quarter period (a regular sample clock);
     otherwise the timestamps themselves. ``host_stamped``: the stamps are the host's arrival
     times (a text sketch read over USB serial): the latency only ever delays them, in bursts
     far over a quarter period, so when the plain fit fails the instants are taken under the
-    earliest arrivals (:func:`fit_arrival_floor`)."""
+    earliest arrivals (:func:`fit_arrival_floor`).
+
+    Stamps that stand still for a stretch or step coarsely (a host clock that sticks, some VMs
+    and boards without an RTC: :func:`stamp_stands`) are not used as they are: where the plain
+    fit fails and the stamps do not strictly increase — or, ``host_stamped``, stand still
+    longer than :data:`ARRIVAL_WINDOW_S` — the instants are the counter at the period of the
+    rows where the stamps advance (:func:`fit_advancing`), said in :attr:`Timebase.note`; stamps
+    that never advance give no period: the instants are the counter at ``nominal_rate_hz``
+    (the configured rate) when given, with a note saying so."""
     c = np.asarray(counter, dtype=np.int64)
     ts = np.asarray(device_time_us, dtype=np.float64) * 1e-6
     n = c.size
@@ -51,7 +63,7 @@ def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray,
     else:
         slope = float("nan")
     if not np.isfinite(slope) or slope <= 0:
-        return Timebase(y, float(median(np.diff(y))) if n > 1 else float("nan"), 0.0, False)
+        return _unfitted(x, y, nominal_rate_hz)
     dx *= slope  # resid = y − (ym + slope·(x − xm)), without further N-sample arrays
     dx += ym
     np.subtract(y, dx, out=dx)
@@ -61,11 +73,112 @@ def fit_timebase(counter: np.ndarray, device_time_us: np.ndarray,
     if rms < 0.25 * slope:
         x *= slope
         return Timebase(x, slope, rms, True)
-    if host_stamped:
+    stood = host_stamped and stamp_stands(y)[1] * slope > ARRIVAL_WINDOW_S
+    if host_stamped and not stood:
         floor = fit_arrival_floor(x, y, slope)
         if floor is not None:
             return floor
+    if stood or not bool(np.all(np.diff(y) > 0)):
+        return _unfitted(x, y, nominal_rate_hz)
     return Timebase(y, slope, rms, False)
+
+
+STAND_STEP_S = 2e-6
+"""A step of the stamps this small or less (s) is the clock standing still: a text capture's
+stamps are spread at least 1 µs apart however long its clock stands (docs/serial-protocol.md)."""
+
+
+def stamp_stands(y: np.ndarray) -> tuple[int, int, int]:
+    """How the stamps ``y`` (s) stand still: the steps of at most :data:`STAND_STEP_S`, the
+    longest run of them (steps in a row) and the row that run begins at (0, 0, -1: none)."""
+    still = np.diff(y) <= STAND_STEP_S
+    count = int(np.count_nonzero(still))
+    if not count:
+        return 0, 0, -1
+    edges = np.diff(np.r_[0, still.view(np.int8), 0])
+    begin, end = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    j = int(np.argmax(end - begin))
+    return count, int(end[j] - begin[j]), int(begin[j])
+
+
+SPLIT_DEVIATIONS = 8.0
+""":func:`fit_advancing` cuts the advancing rows where a step's stamps move this many median
+deviations off the median period times the counter's step (a clock that stood still and went
+on from where it stopped, rather than catching up; a long stall of the read-out)."""
+
+
+def fit_advancing(x: np.ndarray, y: np.ndarray) -> float | None:
+    """The sample period, s, of a counter ``x`` (steps from the first sample) whose stamps
+    ``y`` (s) stand still now and then or step coarsely: only the rows where the stamps
+    advance (by more than :data:`STAND_STEP_S`) are used — a coarse clock's ticks, the rows
+    around a stretch it stood still, less the row after a stand over twice the median one
+    plus a row (no tick's first) — cut into pieces where a step between them falls behind
+    the mean period by over :data:`SPLIT_DEVIATIONS` median deviations and two periods,
+    and by more than any step runs ahead of it (a late arrival): the clock stood
+    still and went on from there, not catching up. The period is the pooled
+    least-squares slope within the pieces (each piece its own offset) when that halves the
+    residual of one line through them all (its squares under a quarter), else that line's.
+    None when no piece holds two such rows or the slope is not positive."""
+    adv = np.flatnonzero(np.r_[True, np.diff(y) > STAND_STEP_S])
+    if adv.size > 2:  # the row after a stand longer than a tick's is no tick's first: its
+        step = np.diff(x[adv])  # stamp is the clock read when it went on (up to a tick early)
+        adv = np.r_[adv[0], adv[1:][step <= 2.0 * float(median(step)) + 1.0]]
+    xs, ys = x[adv], y[adv]
+    if xs.size < 2:
+        return None
+    dx, dy = np.diff(xs), np.diff(ys)
+    p0 = float((ys[-1] - ys[0]) / (xs[-1] - xs[0]))
+    ahead = dy - p0 * dx  # (a coarse clock's ticks: a period off at most, without latency)
+    # the clock lost time (stood still and went on from there): more than a late arrival's
+    # lead over the line explains anywhere, and far more than the usual deviation
+    lost = max(SPLIT_DEVIATIONS * float(median(np.abs(ahead))) + 2.0 * abs(p0),
+               float(ahead.max()))
+    cut = -ahead > lost
+    piece = np.r_[0, np.cumsum(cut)]
+    count = np.bincount(piece).astype(np.float64)
+    mx = np.bincount(piece, xs) / count
+    my = np.bincount(piece, ys) / count
+    cx, cy = xs - mx[piece], ys - my[piece]
+    sxx = float(np.dot(cx, cx))
+    if not sxx > 0:
+        return None
+    slope = float(np.dot(cx, cy) / sxx)
+    if cut.any():  # pieces only where they fit far better than one line: a cut at a stall
+        ax, ay = xs - xs.mean(), ys - ys.mean()  # costs the pieces' slope its leverage there
+        one = float(np.dot(ax, ay) / np.dot(ax, ax))
+        if np.sum((cy - slope * cx) ** 2) > 0.25 * np.sum((ay - one * ax) ** 2):
+            slope = one
+    return slope if np.isfinite(slope) and slope > 0 else None
+
+
+def _unfitted(x: np.ndarray, y: np.ndarray, nominal_rate_hz: float) -> Timebase:
+    """The instants of a counter ``x`` whose stamps ``y`` neither fit a line nor strictly
+    increase: the counter at :func:`fit_advancing`'s period, else at the nominal rate, else
+    (no rate known) the stamps as they are; what the stamps did said in the note."""
+    n = x.size
+    stands, longest, at = stamp_stands(y)
+    advancing = n - 1 - stands
+    if stands:
+        saw = (f"the sample timestamps stand still over {stands:,} of {n - 1:,} steps "
+               f"(the longest {longest:,} steps from row {at:,})")
+    else:
+        saw = f"the sample timestamps step back {int(np.count_nonzero(np.diff(y) < 0)):,} times"
+    saw += (" (a clock that sticks or steps coarsely — a host clock on some VMs, a board "
+            "without an RTC — or samples stamped together)")
+    period = fit_advancing(x, y) if advancing else None
+    if period is not None:
+        t = x * period
+        resid = y - t
+        resid -= float(np.mean(resid))
+        return Timebase(t, period, float(np.sqrt(np.mean(resid * resid))), True,
+                        f"{saw}: the instants are the counter at the period of the "
+                        f"{advancing:,} steps where they advance ({period * 1e3:.4f} ms)")
+    if nominal_rate_hz > 0:
+        return Timebase(x / nominal_rate_hz, 1.0 / nominal_rate_hz, 0.0, False,
+                        f"{saw}, giving no sample rate: the instants are the counter at the "
+                        f"configured {nominal_rate_hz:g} Hz (not measured)")
+    return Timebase(y, float(median(np.diff(y))) if n > 1 else float("nan"), 0.0, False,
+                    f"{saw}, giving no sample rate: the timestamps are used as they are")
 
 
 ARRIVAL_WINDOW_S = 0.5
@@ -137,7 +250,8 @@ RUN_JOIN_MIN_ROWS = 8
 
 
 def fit_runs(counter: np.ndarray, device_time_us: np.ndarray, host_time_ns: np.ndarray,
-             starts: list[int] | np.ndarray, host_stamped: bool = False) -> Timebase:
+             starts: list[int] | np.ndarray, host_stamped: bool = False,
+             nominal_rate_hz: float = 0.0) -> Timebase:
     """Sample instants (s, from the first sample) of a recording in which the device restarted
     at the rows ``starts`` (its counter and clock begun again; docs/session-format.md, "A
     device that restarts"): each run between them gets :func:`fit_timebase` of its own counter
@@ -150,15 +264,18 @@ def fit_runs(counter: np.ndarray, device_time_us: np.ndarray, host_time_ns: np.n
     n = len(counter)
     edges = [0, *[int(i) for i in starts if 0 < int(i) < n], n]
     if len(edges) == 2:
-        return fit_timebase(counter, device_time_us, host_stamped)
+        return fit_timebase(counter, device_time_us, host_stamped, nominal_rate_hz)
     host = (np.asarray(host_time_ns, dtype=np.int64) - int(host_time_ns[0])) * 1e-9
     t = np.empty(n, np.float64)
     steps = 0
     weighted = squares = 0.0
     fitted = True
     prev: tuple[np.ndarray, float, float] | None = None  # (its host - t tail, its last t, period)
+    notes: list[str] = []
     for a, b in zip(edges[:-1], edges[1:], strict=True):
-        tb = fit_timebase(counter[a:b], device_time_us[a:b], host_stamped)
+        tb = fit_timebase(counter[a:b], device_time_us[a:b], host_stamped, nominal_rate_hz)
+        if tb.note and tb.note not in notes:
+            notes.append(tb.note)
         local = tb.t
         period = tb.period_s if np.isfinite(tb.period_s) and tb.period_s > 0 else np.nan
         if b - a > 1:
@@ -179,7 +296,7 @@ def fit_runs(counter: np.ndarray, device_time_us: np.ndarray, host_time_ns: np.n
         prev = (tail, float(t[b - 1]), period)
     period_s = weighted / steps if steps and weighted > 0 else float("nan")
     rms = float(np.sqrt(squares / n)) if n else 0.0
-    return Timebase(t, period_s, rms, fitted)
+    return Timebase(t, period_s, rms, fitted, "; ".join(notes))
 
 
 def _join_rows(period_s: float, rows: int) -> int:

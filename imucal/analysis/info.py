@@ -74,6 +74,8 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         session = replace(session, device_time_us=np.empty(0, session.device_time_us.dtype))
         release()
         _add_counts(info, session, tb)  # from the counts: no float arrays of the samples
+        if tb.note:  # a clock that stood still or stepped coarsely: what was seen, what done
+            info["notes"] = [*info.get("notes", []), tb.note]
         return info
     else:
         data = load_imu(path, units, selection)

@@ -167,7 +167,9 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
     tb = session_timebase(session, counter) if timebase is None else timebase
     rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
     notes = []
-    if not tb.fitted and session.samples > 1:
+    if tb.note:
+        notes.append(tb.note)
+    elif not tb.fitted and session.samples > 1:
         notes.append("device timestamps are irregular; using them as they are")
     truth = session.truth
     truth_q: np.ndarray | None = None
@@ -247,6 +249,7 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
         poses=poses,
         saturated=saturated,
         notes=notes,
+        load_warnings=[tb.note] if tb.note else [],  # (a stuck clock: said on every load)
         frame_note=session.metadata.get("imucal.import", {}).get("frame"),
         import_metadata=session.metadata.get("imucal.import") or None,
         ros_topic=ROS_IMU_TOPIC if any(c.get("topic") == ROS_IMU_TOPIC and c.get("messages")
@@ -281,10 +284,12 @@ def session_timebase(session: Session, counter: np.ndarray | None = None) -> Tim
     if counter is None:
         counter = session.unwrapped_counter()
     host = session.config.source == HOST_STAMPED
+    nominal = session.config.rate_hz
     if not session.restarts:
-        return fit_timebase(counter, session.device_time_us, host_stamped=host)
+        return fit_timebase(counter, session.device_time_us, host_stamped=host,
+                            nominal_rate_hz=nominal)
     return fit_runs(counter, session.device_time_us, session.log_time_ns, session.restarts,
-                    host_stamped=host)
+                    host_stamped=host, nominal_rate_hz=nominal)
 
 
 def sample_values(raw: np.ndarray, cfg: SensorConfig

@@ -232,8 +232,11 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     del session  # its other arrays (the raw counter, the host's times) before the fit
     release()
     if tb is None:
-        tb = fit_timebase(counter, device_time_us, host_stamped=config.source == HOST_STAMPED)
+        tb = fit_timebase(counter, device_time_us, host_stamped=config.source == HOST_STAMPED,
+                          nominal_rate_hz=config.rate_hz)
     rate = 1.0 / tb.period_s if tb.period_s and math.isfinite(tb.period_s) else config.rate_hz
+    if tb.note:  # a clock that stood still or stepped coarsely (said as from_session says it)
+        found = [*found, tb.note]
     return SessionCounts(tb.t, raw, config, temperature, found, float(rate), kept, tb)
 
 
