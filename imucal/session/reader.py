@@ -2177,12 +2177,12 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
     u = unwrap_counter(counter)
     log = cols["log_time"].astype(np.int64)
     dev = cols.get(clock) if clock and not host_clock else None
-    starts = _restart_rows(u, dev, log, pairs, counter, host_clock)
+    starts = _restart_rows(u, dev, log, pairs, counter, host_clock, cols.get("raw"))
     if starts.size:
         forward = np.diff(u) > 0
         forward[starts - 1] = True
-        if forward.all() and bool(np.all(np.diff(log) >= 0)):  # only restarts: every run in
-            return cols, starts.tolist(), ""  # order as it is (and the host's time too)
+        if forward.all() and _log_goes_on(u, dev, log, starts, cols.get("raw")):  # only restarts: every run
+            return cols, starts.tolist(), ""  # in order as it is (the host clock set back?)
     n = len(u)
     order, starts = _runs_by_host_time(u, counter, dev, log, pairs, host_clock)
     del u, log
@@ -2222,9 +2222,89 @@ def _in_counter_order(cols: dict[str, np.ndarray], what: str, clock: str | None 
                             "written twice): " + ", ".join(parts))
 
 
+def _another_sample(u: np.ndarray, dev: np.ndarray, raw: np.ndarray | None, a: int,
+                    i: int) -> bool:
+    """Whether row ``i``'s counter is among rows ``a`` … ``i`` − 1 with another device time or
+    other values (``raw``), and row ``i`` repeats no earlier row exactly: a sample of a new run
+    of the device, not one read again (a chunk written twice)."""
+    same = np.flatnonzero(u[:i] == u[i])
+    if not same.size or _repeats_row(u, dev, raw, i, same):
+        return False
+    return bool(np.any(same >= a))
+
+
+def _repeats_row(u: np.ndarray, dev: np.ndarray, raw: np.ndarray | None, i: int,
+                 same: np.ndarray | None = None) -> bool:
+    """Whether row ``i`` repeats an earlier row exactly (counter, device time and values)."""
+    if same is None:
+        same = np.flatnonzero(u[:i] == u[i])
+    copy = dev[same] == dev[i]
+    if raw is not None:
+        copy &= np.all(raw[same] == raw[i], axis=-1)
+    return bool(copy.any())
+
+
+def _fresh_run(u: np.ndarray, i: int) -> bool:
+    """Whether row ``i`` takes the counter back to where the recording began or before it (a
+    device that restarts counts from 0 again), not to the middle of a run (a chunk moved)."""
+    return bool(u[i] <= u[0] + CLOCK_STEP_ROWS)
+
+
+def _log_jumps_ahead(u: np.ndarray, dev: np.ndarray, log: np.ndarray,
+                     restarts: np.ndarray) -> bool:
+    """Whether the log time jumps ahead by over :data:`STRETCH_LOG_JUMP_NS` more than the device
+    clock anywhere the device's counter and clock go forward (a dropout's rows keep pace with
+    the host's clock): a chunk moved. Not where the rows from there to a restart (candidate,
+    ``restarts``) share one log time: one read holding the restart, stamped after it."""
+    du = np.diff(u)
+    dd = np.diff(dev.astype(np.int64)) * 1000  # ns
+    dl = np.diff(log)
+    jumps = np.flatnonzero((du >= 1) & (dd > 0) & (dl - dd > STRETCH_LOG_JUMP_NS)) + 1
+    if not jumps.size:
+        return False
+    nxt = np.searchsorted(restarts, jumps)
+    ok = nxt < restarts.size
+    same = np.zeros(jumps.size, bool)
+    same[ok] = log[restarts[nxt[ok]]] == log[jumps[ok]]
+    return not bool(same.all())
+
+
+CLOCK_STEP_ROWS = 16
+"""A host clock set back (NTP) between two rows of one run is told from chunks out of order by
+the device: its counter steps forward by at most this many samples there, and its clock by no
+more than the counter's steps at twice the recording's median period (a chunk moved across a
+restart jumps over the other run's rows)."""
+
+
+def _log_goes_on(u: np.ndarray, dev: np.ndarray | None, log: np.ndarray,
+                 starts: np.ndarray, raw: np.ndarray | None = None) -> bool:
+    """Whether the host's log time goes forward wherever the device's rows do (rows of one run
+    between restarts ``starts``, each stepping forward), or steps back only where the device
+    shows consecutive samples (:data:`CLOCK_STEP_ROWS`): the host's clock set back, the rows in
+    order — unless the row there repeats an earlier one exactly (a chunk written twice, which
+    may go on from the counter and clock of another run). A step back elsewhere is a chunk
+    moved (:func:`_runs_by_host_time` sorts it out)."""
+    back = np.flatnonzero(np.diff(log) < 0) + 1
+    back = back[~np.isin(back, starts)]
+    if not back.size:
+        return True
+    if dev is None or not all(_fresh_run(u, int(i)) for i in starts.tolist()) or \
+            _log_jumps_ahead(u, dev, log, starts):
+        return False
+    du = (u[back] - u[back - 1]).astype(np.float64)
+    dd = dev[back].astype(np.float64) - dev[back - 1].astype(np.float64)
+    run_start = np.isin(np.arange(1, len(u)), starts)
+    step = np.diff(dev.astype(np.float64))[~run_start] / np.diff(u).astype(np.float64)[~run_start]
+    period = float(np.median(step)) if step.size else 0.0
+    if not bool(np.all((du >= 1) & (du <= CLOCK_STEP_ROWS) & (dd > 0)
+                       & (dd <= 2.0 * period * du))):
+        return False
+    return not any(_repeats_row(u, dev, raw, int(b)) for b in back.tolist())
+
+
 def _restart_rows(u: np.ndarray, dev: np.ndarray | None, log: np.ndarray,
                   pairs: set[tuple[int, int]] | None = None, counter: np.ndarray | None = None,
-                  host_clock: bool = False) -> np.ndarray:
+                  host_clock: bool = False, raw: np.ndarray | None = None) -> np.ndarray:
     """The rows (in the order given) where the device may have restarted: the unwrapped
     counter ``u`` does not step forward, nor does the device clock ``dev``, while the host's
     log time ``log`` (int64 ns) does. Chunks swapped or written twice step the log time back,
@@ -2232,15 +2312,36 @@ def _restart_rows(u: np.ndarray, dev: np.ndarray | None, log: np.ndarray,
     :func:`_runs_by_host_time` finds is none). Rows without a device clock (the ground truth):
     a step back whose (counter before, counter after) is one of the samples' restarts
     (``pairs``, of the raw ``counter``), its log time no earlier than the row's before;
-    ``host_clock`` (the device times are the host's): the counter back, the log time on."""
+    ``host_clock`` (the device times are the host's): the counter back, the log time on. With
+    a device clock, a row whose log time stands or steps back (one read's stamp for a restart
+    inside it; the host's clock set back at the restart) is a restart when its counter was given
+    before in the run as another sample (another device time, or other values ``raw``)."""
     if u.size < 2 or (dev is None and not pairs and not host_clock):
         return np.zeros(0, np.int64)
     back = np.diff(u) <= 0
     if host_clock:
         return np.flatnonzero(back & (log[1:] > log[:-1])) + 1
     if dev is not None:
-        back &= (dev[1:] <= dev[:-1]) & (log[1:] > log[:-1])
-        return np.flatnonzero(back) + 1
+        back &= dev[1:] <= dev[:-1]
+        on = log[1:] > log[:-1]
+        rows = np.flatnonzero(back) + 1
+        if bool(on[rows - 1].all()):
+            return rows
+        # the log time stood (one read's stamp for all its samples) or stepped back (the host's
+        # clock set back, NTP) with the counter and the clock: a restart still when the device
+        # gives a counter it gave before in this run as another sample — a chunk swapped or
+        # written twice gives back a counter not yet seen, or the same sample again — unless
+        # (a step back) the log time jumps ahead anywhere the device's samples run on: a chunk
+        # of a later run moved before, whose rows may go on from this run's counter and clock
+        stood = log[1:] == log[:-1]
+        moved = _log_jumps_ahead(u, dev, log, rows)
+        keep, run0 = [], 0
+        for i in rows.tolist():
+            if on[i - 1] or ((stood[i - 1] or not moved) and _fresh_run(u, i) and
+                             _another_sample(u, dev, raw, run0, i)):
+                keep.append(i)
+                run0 = i
+        return np.array(keep, np.int64)
     back &= log[1:] >= log[:-1]
     rows = np.flatnonzero(back) + 1
     assert counter is not None and pairs is not None
