@@ -2543,11 +2543,23 @@ def _lost_at_edges(r: _Reader, cid: int, metadata: dict[str, dict[str, str]],
     count = r.count_of(cid)
     if sink.n == 0 and count:
         return before + count, after  # every sample was in the damaged chunks
+    recorded = ss.COUNTER_METADATA in metadata
     if sink.first_seq is None or sink.last_seq is None:
         return before, after
     first, last = sink.first_seq, sink.last_seq
     if last - first + 1 < sink.n or (count is not None and last >= count):
-        return before, after  # sequence numbers that do not count the messages: not used
+        if not recorded:  # sequence numbers that do not count the messages: not used
+            r.notes.append(f"the file has no {ss.COUNTER_METADATA} record (written before it, or "
+                           "by another tool) and its messages' sequence numbers do not count "
+                           "them: samples lost to the damage before the first sound one cannot "
+                           "be counted (`dropped` holds the counter's gaps and what the summary "
+                           "counts after the last)")
+        return before, after
+    if not recorded and first > 0:
+        r.notes.append(f"the file has no {ss.COUNTER_METADATA} record (written before it, or by "
+                       f"another tool): the {first:,} samples lost before the first sound one "
+                       "are counted from the message sequence; the device's own dropouts among "
+                       "them cannot be counted")
     before += max(first, _counted_before(metadata, counter))
     if count is not None:
         after += count - 1 - last
