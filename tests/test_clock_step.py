@@ -61,8 +61,8 @@ def test_a_clock_set_back_keeps_every_sample_and_each_restart(tmp_path_factory, 
     err = np.abs(data_.t - true_t(n, starts, off))
     near = [i for i in starts if abs((step_at - i) * PERIOD_S) < RUN_JOIN_S + 0.1]
     # the runs joined on the host's clock where it ran on: within a quarter sample of the truth
-    # (half a read when one stamp stands for a read's samples: their medians at the join)
-    join = 0.25 * PERIOD_S + (read / 2) * PERIOD_S * (read > 1)
+    # (before the least arrival offset, the median: up to 19.5 samples off for 48-sample reads)
+    join = 0.25 * PERIOD_S
     if not near:
         assert err.max() < join
         ERRORS.append(err.max() / PERIOD_S)

@@ -243,8 +243,10 @@ def fit_arrival_floor(x: np.ndarray, y: np.ndarray, period_s: float) -> Timebase
 
 RUN_JOIN_S = 1.0
 """How much of each run, s, on either side of a device restart :func:`fit_runs` compares with
-the host's clock (the median offset over it: the host's read-out latency averages out, and the
-two clocks' rates cannot part by a sample over it)."""
+the host's clock (the least offset over it: a sample arrives after it was taken, never before,
+so the least delayed arrival on either side is on the same footing — one log time for a read's
+samples included, where a median follows the read's phase — and the two clocks' rates cannot
+part by a sample over it)."""
 RUN_JOIN_MIN_ROWS = 8
 """… and at least this many samples (or the whole run, when shorter)."""
 
@@ -256,7 +258,7 @@ def fit_runs(counter: np.ndarray, device_time_us: np.ndarray, host_time_ns: np.n
     at the rows ``starts`` (its counter and clock begun again; docs/session-format.md, "A
     device that restarts"): each run between them gets :func:`fit_timebase` of its own counter
     and device time, and each later run is placed after the one before by the host's clock
-    (``host_time_ns``, the log time): the median of host time minus run time over the last
+    (``host_time_ns``, the log time): the least host time minus run time over the last
     :data:`RUN_JOIN_S` of the run before and over the first of the run after gives the gap
     between them, at least one sample period. ``period_s`` is the runs' mean period weighted
     by their steps; ``fitted`` when every run of two samples or more was fitted. Without
@@ -288,7 +290,7 @@ def fit_runs(counter: np.ndarray, device_time_us: np.ndarray, host_time_ns: np.n
             shift = 0.0
         else:
             tail, last, prev_period = prev
-            gap_host = float(median(host[a:a + k] - local[:k])) - float(median(tail))
+            gap_host = float(np.min(host[a:a + k] - local[:k])) - float(np.min(tail))
             one = np.nanmax([prev_period, period, 0.0]) or 1e-6
             shift = max(gap_host, last + one)
         t[a:b] = local + shift
