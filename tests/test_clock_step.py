@@ -9,6 +9,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_restart import read_warned, restarted, write
@@ -81,3 +82,21 @@ def test_a_restart_inside_one_read(tmp_path):
     s, warned = read_warned(path)
     assert s.samples == 3000 and np.array_equal(s.raw, raw) and s.restarts == [1400]
     assert len(warned) == 1 and "restarted once" in warned[0]
+
+
+@pytest.mark.parametrize("step_s", [0.0, -0.5, -5.0, -30.0, 2.0])
+def test_device_clock_rate_across_a_clock_step(step_s):
+    # 10 minutes at 100 Hz of a device clock 20 ppm slow, arrivals 2 ms + exp(2 ms) late, the
+    # host's clock set by step_s half-way: before, -0.5 s gave 1,648 ppm (σ 104), -30 s 111,301
+    from imucal.algo.timebase import device_clock_rate
+
+    rng = np.random.default_rng(0)
+    n = 60_000
+    t = np.arange(n) * PERIOD_S
+    host = 1_700_000_000_000_000_000 + np.round(
+        (t * (1 + 20e-6) + 0.002 + rng.exponential(0.002, n)) * 1e9).astype(np.int64)
+    host[n // 2:] += int(step_s * 1e9)
+    dc = device_clock_rate(t, host)
+    assert dc is not None
+    assert abs(dc.rate_error_ppm - (1 / (1 + 20e-6) - 1) * 1e6) < 0.1
+    assert dc.baseline_s > (290 if step_s else 599)

@@ -311,6 +311,11 @@ def _join_rows(period_s: float, rows: int) -> int:
 CLOCK_BLOCKS = 256
 """Blocks :func:`device_clock_rate` cuts a recording into (each a few of the host's reads)."""
 CLOCK_MIN_BLOCKS = 16
+CLOCK_STEP_S = 0.1
+"""A jump of the least delayed arrivals' offset (host − device time) this large between two
+neighbouring blocks is the host's clock set (an NTP step; a slew moves it by microseconds a
+second): :func:`device_clock_rate` then measures over the longest stretch between such jumps
+(before: a 0.5 s step back mid-way through 10 minutes gave 1,648 ppm for a clock 20 ppm slow)."""
 CLOCK_MIN_BASELINE_S = 60.0
 """The shortest span of host time, s, over which :func:`device_clock_rate` gives a rate: over
 a minute a millisecond's worth of latency left in the floor is under 20 ppm."""
@@ -344,8 +349,9 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     edge is within 0.6. The device's rate error is 1/(1 + b) − 1; its 1σ is the scatter of
     the minima above the line over the baseline's leverage (the read phase's sawtooth
     included: on the cautious side). None when under :data:`CLOCK_MIN_BASELINE_S` of host
-    time or :data:`CLOCK_MIN_BLOCKS` blocks. Works block by block (no temporary the length
-    of the recording)."""
+    time or :data:`CLOCK_MIN_BLOCKS` blocks. A host clock set mid-way (the minima jump by over
+    :data:`CLOCK_STEP_S`) leaves the longest stretch between such jumps, its span the
+    baseline. Works block by block (no temporary the length of the recording)."""
     t = np.asarray(t_device_s)
     n = t.size
     if n != len(host_time_ns) or n < 2 * CLOCK_MIN_BLOCKS:
@@ -363,6 +369,15 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
         i = int(np.argmin(d))
         xs[j], ds[j] = float(t[a + i]), float(d[i])
     baseline = (int(host_time_ns[n - 1]) - h0) * 1e-9
+    jump = np.abs(np.diff(ds)) > CLOCK_STEP_S
+    if jump.any():  # the host's clock set (NTP): the longest stretch it ran on through
+        piece = np.r_[0, np.cumsum(jump)]
+        span = np.array([np.ptp(xs[piece == j]) for j in range(int(piece[-1]) + 1)])
+        keep = piece == int(np.argmax(span))
+        if int(keep.sum()) < CLOCK_MIN_BLOCKS:
+            return None
+        xs, ds = xs[keep], ds[keep]
+        baseline = float((xs[-1] + ds[-1]) - (xs[0] + ds[0]))
     if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ds))) or \
             baseline < CLOCK_MIN_BASELINE_S or float(xs[-1] - xs[0]) < CLOCK_MIN_BASELINE_S:
         return None
