@@ -261,11 +261,17 @@ def rate_and_gaps(t_s: np.ndarray) -> tuple[float, np.ndarray]:
     The rate is that of the sample clock: 1 / the least-squares slope of the times against
     :func:`gap_counter` (imucal.algo.timebase.fit_timebase), the same figure a session imported
     from the log reports, rather than 1 / the median step (which a log whose steps jitter about
-    the nominal period, e.g. PX4 at 4.0 and 4.8 ms, overstates)."""
+    the nominal period, e.g. PX4 at 4.0 and 4.8 ms, overstates). Stamps out of sequence
+    (:func:`out_of_sequence`, which the reader drops) are left out first: the gaps' indices are
+    then those of the rows kept."""
     from imucal.algo.timebase import fit_timebase
 
     if t_s.size < 2:
         return 0.0, np.zeros((0, 2), np.int64)
+    if not bool(np.all(np.diff(t_s) > 0)):  # the stamps the reader keeps (out_of_sequence):
+        t_s = t_s[~out_of_sequence(t_s)]  # a damaged stamp's jump is no sample clock's
+        if t_s.size < 2:
+            return 0.0, np.zeros((0, 2), np.int64)
     dt = np.diff(t_s)
     period = float(median(dt))
     if not period > 0:
