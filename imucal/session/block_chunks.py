@@ -168,6 +168,14 @@ class Buffers:
         return buf[skip : skip + k * stride]
 
 
+UFUNC_BUFFER = 2048
+"""Elements of numpy's ufunc buffers on a worker thread (``np.setbufsize``; numpy's default
+is 8192). Each time is its base plus uint32 offsets cast to uint64 through these buffers: at
+8192 elements two 64 KB buffers overflow the core's L1 cache, at 2048 (a 1 kHz chunk's row)
+they fit, and the three base-plus-offset sums of 4 M samples take 13 ms of CPU instead of 18
+(docs/session-format.md, "Load time")."""
+
+
 def slot_stride(uncompressed: int) -> int:
     """Bytes per slot: the chunk's records, rounded up to whole 64-byte lines."""
     return -(-uncompressed // 64) * 64

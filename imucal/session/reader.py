@@ -1195,6 +1195,7 @@ class _Reader:
         spans: list[tuple[int, int, int, bool]] = []  # (channel, first row, end, forward)
 
         def worker() -> bool:
+            np.setbufsize(bc.UFUNC_BUFFER)  # this thread's ufuncs (a pool thread of this load)
             bufs = bc.Buffers()
             while not stop.is_set() and (g := next(taken)) < len(work):
                 idx, group = work[g]
