@@ -327,3 +327,70 @@ def test_the_workers_counter_check_equals_the_whole_arrays(tmp_path, monkeypatch
     assert not rd._spans_forward(counter, [(1, 0, 100, False), (1, 100, n, True)])
     assert rd._spans_forward(counter, [(1, 0, 3 * 2048, True), (1, 3 * 2048, n, True)]) == (
         where != "boundary")
+
+
+@pytest.mark.parametrize("where", ["back in a chunk", "repeat in a chunk", "back between chunks",
+                                   "none"])
+def test_the_counter_check_from_the_offsets_equals_the_walk(tmp_path, monkeypatch, where):
+    """Revision 3's workers tell whether the counter steps only forward from each chunk's
+    uint16 offsets (a step within a chunk forward exactly when the offset grows) and the counter
+    at the chunks' edges, groups of several chunks each: a step back inside a chunk (to a value
+    the chunk's offsets still hold), a counter value repeated, a step back from one chunk of a
+    group into the next are each found as by the walk (the same warning and rows)."""
+    n = 12 * 2048
+    raw, counter, dev, log = random_samples(n, seed=4, counter0=(1 << 32) - 7000)  # wraps
+    counter = counter.copy()
+    if where == "back in a chunk":
+        counter[5 * 2048 + 1000 :] -= np.uint32(500)  # offsets 0..999 then 500..: still fit
+    elif where == "repeat in a chunk":
+        counter[7 * 2048 + 50 :] -= np.uint32(1)
+    elif where == "back between chunks":
+        counter[6 * 2048 :] -= np.uint32(3000)
+    path = tmp_path / "c.mcap"
+    with SessionWriter(path, CFG, with_truth=False, layout="blocks") as w:
+        w.write_samples(raw, counter, dev, log)
+    checked: list = []
+    spans_forward = rd._spans_forward
+    monkeypatch.setattr(rd, "_spans_forward", lambda c, sp: checked.append(
+        (sp, spans_forward(c, sp))) or checked[-1][1])
+    fast, fast_warn, used = _read(path, monkeypatch, True)
+    (spans, forward), = checked
+    assert used and 2 <= len(spans) < 12  # groups of several chunks, each checked by a worker
+    assert forward == (where == "none")
+    walked, walked_warn, _ = _read(path, monkeypatch, False)
+    _same(fast, walked)
+    assert fast_warn == walked_warn and bool(fast_warn) == (where != "none")
+
+
+def test_offsets_forward_is_counter_steps_forward():
+    """block_chunks._offsets_forward (from a run's uint16 offsets and its counter) says what
+    model.counter_steps_forward of the counter says, for runs of 1 to 5 chunks of 1 to 40
+    samples, bases near 2³² (the counter wrapping), offsets growing, repeating or falling by
+    any amount, and steps between chunks of 0, ±1, 2³¹ ± 1."""
+    from imucal.session import block_chunks as bc
+    from imucal.session.model import counter_steps_forward
+
+    rng = np.random.default_rng(7)
+    seen = {True: 0, False: 0}
+    for _ in range(3000):
+        k, n = int(rng.integers(1, 6)), int(rng.integers(1, 41))
+        steps = rng.integers(1, 3000, (k, n)).astype(np.int64)
+        steps[:, 0] = 0
+        if rng.random() < 0.5:  # a defect inside a chunk
+            steps[rng.integers(k), rng.integers(n)] = rng.choice([0, -1, -5, -60000])
+        offsets = np.cumsum(steps, axis=1)
+        offsets -= np.minimum(offsets.min(axis=1), 0)[:, None]
+        if offsets.max() > 65535:
+            continue
+        offsets = offsets.astype(np.uint16)
+        base = np.zeros(k, np.int64)
+        base[0] = int(rng.integers(0, 1 << 32)) if rng.random() < 0.5 else (1 << 32) - 100
+        for j in range(1, k):
+            between = int(rng.choice([1, 17, 0, -1, (1 << 31) - 1, 1 << 31, (1 << 31) + 1])) \
+                if rng.random() < 0.3 else int(rng.integers(1, 5000))
+            base[j] = base[j - 1] + int(offsets[j - 1, -1]) + between
+        counter = ((base[:, None] + offsets) % (1 << 32)).astype(np.uint32)
+        want = counter_steps_forward(counter.ravel())
+        assert bc._offsets_forward(offsets, counter) == want, (offsets, base)
+        seen[want] += 1
+    assert min(seen.values()) > 500  # both answers met often

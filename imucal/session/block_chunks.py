@@ -281,6 +281,7 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
     crcs, words, at = h["crc"].tolist(), h["word"].tolist(), (rel + width).tolist()
     sizes, packed = size.tolist(), csize.tolist()
     seqs: list[int] = [0] * len(t)
+    done: dict[int, list[tuple[int, int, bool]]] = {}  # channel -> (first row, end, forward)
     base = raw.ctypes.data
     for run in _runs(cid, group.n, size, group.start):
         i0 = run[0]
@@ -305,17 +306,38 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
         c0 = int(cid[i0])
         n0, start0 = int(group.n[i0]), int(group.start[i0])
         rec = slots.view(chunk_dtype(kinds[c0].fields, n0, stride))
-        if not _decode_run(rec, kinds[c0], c0, n0, sizes[i0], start0, out[c0]):
+        forward = _decode_run(rec, kinds[c0], c0, n0, sizes[i0], start0, out[c0])
+        if forward is None:
             return None
+        done.setdefault(c0, []).append((start0, start0 + len(run) * n0, forward))
         for j, seq in enumerate(rec["sequence"].tolist()):
             seqs[run[j]] = seq
     if spans is not None:
-        for c in set(cid.tolist()):
-            mine = cid == c
-            lo, hi = int(group.start[mine].min()), int((group.start + group.n)[mine].max())
-            if hi - lo == int(group.n[mine].sum()):  # the channel's rows, one after another
-                spans.append((c, lo, hi, counter_steps_forward(out[c]["counter"][lo:hi])))
+        for c, runs in done.items():
+            spans.append((c, *_runs_forward(runs, out[c]["counter"])))
     return seqs
+
+
+def _runs_forward(runs: list[tuple[int, int, bool]], counter: np.ndarray
+                  ) -> tuple[int, int, bool]:
+    """(first row, end, whether the device counter steps only forward in them) of one
+    channel's decoded runs of a group ((first row, end, whether it steps only forward within
+    the run) each): forward when every run is and so is each step from one run into the next,
+    its rows following each other; not forward when they leave rows between them (the main
+    thread's :func:`reader._spans_forward` then reads no span as covering them)."""
+    runs = sorted(runs)
+    lo, hi = runs[0][0], runs[-1][1]
+    forward = all(r[2] for r in runs) and all(a[1] == b[0] for a, b in zip(runs[:-1], runs[1:],
+                                                                           strict=True))
+    if forward and len(runs) > 1:
+        at = np.array([r[0] for r in runs[1:]], np.int64)
+        forward = bool(np.all(counter[at] - counter[at - 1] - np.uint32(1) < _FORWARD))
+    return lo, hi, forward
+
+
+_FORWARD = np.uint32((1 << 31) - 1)
+"""A forward step of the uint32 counter less one, modulo 2³², is below this
+(:func:`model.counter_steps_forward`)."""
 
 
 _HEADER_CHECKSUMS: dict[int, int] = {}
@@ -362,10 +384,11 @@ def _runs(cid: np.ndarray, n: np.ndarray, size: np.ndarray, start: np.ndarray
 
 
 def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, start: int,
-                dest: dict[str, np.ndarray]) -> bool:
+                dest: dict[str, np.ndarray]) -> bool | None:
     """Check ``rec`` (chunks of channel ``cid``, ``size`` bytes and ``n`` samples each, their
-    output rows consecutive from ``start``) and copy every field into ``dest``; False when a
-    record is not the block message the index says (nothing copied then)."""
+    output rows consecutive from ``start``) and copy every field into ``dest``; None when a
+    record is not the block message the index says (nothing copied then), else whether the
+    device counter of these rows steps only forward (:func:`model.counter_steps_forward`)."""
     k = len(rec)
     ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == size - _HEAD)
     ok &= (rec["channel_id"] == cid) & (rec["encap"] == ss.CDR_LE_HEADER)
@@ -373,20 +396,22 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
         if ss.is_sequence(dt):
             ok &= rec["n_" + name] == n * ss.sequence_width(dt)
     if not ok.all():
-        return False
+        return None
     a, b = start, start + k * n
 
     def rows(name: str, *shape: int) -> np.ndarray:
         return dest[name][a:b].reshape(k, n, *shape)
 
     if kind.revision == 3:  # bases plus offsets, and the counts of each chunk in one copy
-        np.add(rec["counter_offset"], rec["counter_base"][:, None], out=rows("counter"),
+        counter = rows("counter")
+        np.add(rec["counter_offset"], rec["counter_base"][:, None], out=counter,
                casting="unsafe")  # uint32: modulo 2**32
+        forward = _offsets_forward(rec["counter_offset"], counter)  # (the offsets in cache)
         for name, base, off in (("device_time_us", "device_time_base_us", "device_time_offset_us"),
                                 ("log_time", "log_time_base_ns", "log_time_offset_ns")):
             np.add(rec[off], rec[base][:, None], out=rows(name))
         rows("raw", 7)[...] = rec["counts"]
-        return True
+        return forward
     rows("counter")[...] = rec["counter"]
     if kind.truth:
         q, omega = rows("q", 4), rows("omega", 3)
@@ -395,7 +420,7 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
         for j, name in enumerate(("wx", "wy", "wz")):
             omega[:, :, j] = rec[name]
         rows("log_time")[...] = rec["log_time"][:, None]
-        return True
+        return counter_steps_forward(dest["counter"][a:b])
     if kind.offsets:  # revision 2: a base plus each sample's offset from it
         for name, base, off in (("device_time_us", "device_time_base_us", "device_time_offset_us"),
                                 ("log_time", "log_time_base_ns", "log_time_offset_ns")):
@@ -408,4 +433,18 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
     raw = rows("raw", 7)
     for j, name in enumerate(ss.RAW_COLUMNS):
         raw[:, :, j] = rec[name]
-    return True
+    return counter_steps_forward(dest["counter"][a:b])
+
+
+def _offsets_forward(offsets: np.ndarray, counter: np.ndarray) -> bool:
+    """Whether the counter of a run of revision-3 chunks (``counter``: its k × n rows, each
+    chunk's base plus its uint16 ``offsets``) steps only forward, as
+    :func:`model.counter_steps_forward` of its rows says, from the offsets (2 bytes a sample,
+    in the slots just decoded, instead of passes over the 4-byte counter): a step within a
+    chunk is the offsets' difference (under 2¹⁶ either way, so forward — 1 to 2³¹ − 1 modulo
+    2³² — exactly when the offset grows), and the steps from one chunk into the next are those
+    of the counter itself."""
+    if offsets.shape[1] > 1 and bool(np.less_equal(offsets[:, 1:], offsets[:, :-1]).any()):
+        return False
+    steps = counter[1:, 0] - counter[:-1, -1] - np.uint32(1)  # uint32: modulo 2**32
+    return bool(np.all(steps < _FORWARD))
