@@ -19,6 +19,7 @@ file the general way, which judges and names the damage (the per-chunk twin is
 
 from __future__ import annotations
 
+import ctypes
 import functools
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -151,6 +152,9 @@ class Buffers:
     def __init__(self) -> None:
         self.raw = np.empty(0, np.uint8)
         self.slots: dict[int, np.ndarray] = {}
+        self.decoder = mr.lz4_block_decoder_by_pointers()
+        self.source, self.dest = ctypes.c_void_p(), ctypes.c_void_p()
+        """The decoder's pointer arguments, set per call."""
 
     def read(self, src: mr.PreadFile, pos: int, n: int) -> np.ndarray:
         if len(self.raw) < n:
@@ -270,7 +274,7 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
                      == np.frombuffer(compression.encode(), np.uint8), axis=1)
     if not ok.all():
         return None
-    decoder = mr.lz4_block_decoder() if compression == "lz4" else None
+    decoder = bufs.decoder if compression == "lz4" else None
     if decoder is not None:  # one-block frames as imucal writes them: the decoder called directly
         word = h["word"]
         one = (h["magic"] == int.from_bytes(mr.LZ4_MAGIC, "little")) & (h["flg"] == _LZ4_FLG)
@@ -283,6 +287,7 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
     seqs: list[int] = [0] * len(t)
     done: dict[int, list[tuple[int, int, bool]]] = {}  # channel -> (first row, end, forward)
     base = raw.ctypes.data
+    source, dest = bufs.source, bufs.dest
     for run in _runs(cid, group.n, size, group.start):
         i0 = run[0]
         stride = slot_stride(sizes[i0])
@@ -291,7 +296,8 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
         for j, i in enumerate(run):
             slot = slots[j * stride : j * stride + sizes[i]]
             if decoder is not None:
-                if decoder(base + at[i] + 19, to + j * stride, words[i], sizes[i]) != sizes[i]:
+                source.value, dest.value = base + at[i] + 19, to + j * stride
+                if decoder(source, dest, words[i], sizes[i]) != sizes[i]:
                     return None
             else:
                 try:

@@ -269,6 +269,23 @@ def _lz4_block_decoder():
     return f
 
 
+def lz4_block_decoder_by_pointers():
+    """The LZ4 library's ``LZ4_decompress_safe`` as :func:`lz4_block_decoder`, but without
+    argument types: called with two ``ctypes.c_void_p`` (source, destination) and two ints,
+    which ctypes passes as they are — a reader that reuses its pointer objects (setting their
+    ``value`` per call) saves the conversion of every argument, about half the call's 2.6 µs on
+    this project's 2-core machine. None without the decoder."""
+    if lz4_block_decoder() is None:  # pragma: no cover - depends on the build
+        return None
+    import ctypes
+
+    import lz4.block._block as ext
+
+    f = ctypes.CDLL(ext.__file__)["LZ4_decompress_safe"]  # a function object of its own
+    f.restype = ctypes.c_int
+    return f
+
+
 _LZ4_DECODE: object = None
 """The block decoder once looked up (False: none), see :func:`_lz4_block_decoder`."""
 
