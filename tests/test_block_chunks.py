@@ -394,3 +394,62 @@ def test_offsets_forward_is_counter_steps_forward():
         assert bc._offsets_forward(offsets, counter) == want, (offsets, base)
         seen[want] += 1
     assert min(seen.values()) > 500  # both answers met often
+
+
+def test_the_summary_path_reads_a_map_of_the_file_as_it_reads_by_pread(tmp_path, monkeypatch):
+    """The summary path reads the chunks from a memory map taken under a read lease
+    (records.PreadFile.leased_map): the same session, byte for byte, as by pread; a file open
+    for writing elsewhere (a recording) gets no lease and is read by pread, the same again."""
+    path = tmp_path / "s.mcap"
+    _write(path, 30_001)
+    maps = []
+    leased = mr.PreadFile.leased_map
+
+    def spy(self):
+        maps.append(leased(self))
+        return maps[-1]
+
+    preads = []
+    read_into = mr.PreadFile.read_into
+    monkeypatch.setattr(mr.PreadFile, "leased_map", spy)
+    monkeypatch.setattr(mr.PreadFile, "read_into",
+                        lambda self, *a: preads.append(a) or read_into(self, *a))
+    mapped, mapped_warn, used = _read(path, monkeypatch, True)
+    assert used and maps and maps[-1] is not None and maps[-1].closed
+    assert preads == []  # every group viewed in the map
+    monkeypatch.setattr(rd, "_MAP", False)
+    by_pread, pread_warn, _ = _read(path, monkeypatch, True)
+    _same(mapped, by_pread)
+    assert mapped_warn == pread_warn == []
+    monkeypatch.setattr(mr.PreadFile, "leased_map", spy)
+    with open(path, "r+b"):  # open for writing: no read lease
+        maps.clear()
+        held, _, used = _read(path, monkeypatch, True)
+    assert used and maps == [None]
+    _same(held, by_pread)
+
+
+def test_a_leased_map_keeps_the_file_from_being_cut_while_it_is_read(tmp_path):
+    """While the summary path's map is held, another process's truncate of the file waits for
+    its release (so no mapped page vanishes under the reader, which would end it by SIGBUS):
+    the file keeps its size until then, and is cut only after."""
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "s.mcap"
+    _write(path, 5_000, truth=False)
+    size = path.stat().st_size
+    src = mr.PreadFile(path)
+    try:
+        mapped = src.leased_map()
+        assert mapped is not None and len(mapped) == size
+        cut = subprocess.Popen([sys.executable, "-c", f"import os; os.truncate({str(path)!r}, 0)"])
+        time.sleep(1.0)
+        assert cut.poll() is None and path.stat().st_size == size  # waiting for the lease
+        assert bytes(mapped[-len(mr.MAGIC):]) == mr.MAGIC
+        src.release_map(mapped)
+        assert cut.wait(timeout=30) == 0
+        assert path.stat().st_size == 0
+    finally:
+        src.close()

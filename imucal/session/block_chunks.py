@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import mmap
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -146,10 +147,14 @@ class BlockKind:
 
 
 class Buffers:
-    """A worker's memory, reused from run to run: the compressed records read, and the slots
-    the chunks decompress into (one buffer per slot size)."""
+    """A worker's memory, reused from run to run: the compressed records read (or, with a
+    memory map of the file, a view of them), and the slots the chunks decompress into (one
+    buffer per slot size)."""
 
-    def __init__(self) -> None:
+    def __init__(self, mapped=None) -> None:
+        self.mapped = mapped
+        """The file's map (:meth:`records.PreadFile.leased_map`), or None: read by pread."""
+        self.viewed: tuple[int, int] | None = None
         self.raw = np.empty(0, np.uint8)
         self.slots: dict[int, np.ndarray] = {}
         self.decoder = mr.lz4_block_decoder_by_pointers()
@@ -157,10 +162,24 @@ class Buffers:
         """The decoder's pointer arguments, set per call."""
 
     def read(self, src: mr.PreadFile, pos: int, n: int) -> np.ndarray:
+        if self.mapped is not None:
+            self.done()
+            self.viewed = (pos, n)
+            return np.frombuffer(self.mapped, np.uint8, n, pos)
         if len(self.raw) < n:
             self.raw = np.empty(n, np.uint8)
         src.read_into(pos, n, self.raw)
         return self.raw[:n]
+
+    def done(self) -> None:
+        """Drop the pages of the map last viewed from this process's memory (the page cache
+        keeps them): the map's resident pages stay those of the groups being read, as the
+        pread buffers' would."""
+        if self.viewed is not None:
+            pos, n = self.viewed
+            at = pos - pos % mmap.PAGESIZE
+            self.mapped.madvise(mmap.MADV_DONTNEED, at, pos + n - at)
+            self.viewed = None
 
     def slot_buffer(self, stride: int, k: int) -> np.ndarray:
         """``k`` slots of ``stride`` bytes, the first starting at :data:`SLOT_PHASE` mod 64."""

@@ -1196,19 +1196,26 @@ class _Reader:
 
         def worker() -> bool:
             np.setbufsize(bc.UFUNC_BUFFER)  # this thread's ufuncs (a pool thread of this load)
-            bufs = bc.Buffers()
-            while not stop.is_set() and (g := next(taken)) < len(work):
-                idx, group = work[g]
-                got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds, out,
-                                           bufs, _CHECK_CRC, spans)
-                if got is None:
-                    stop.set()
-                    return False
-                seqs[idx] = got
+            bufs = bc.Buffers(mapped)
+            try:
+                while not stop.is_set() and (g := next(taken)) < len(work):
+                    idx, group = work[g]
+                    got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds,
+                                               out, bufs, _CHECK_CRC, spans)
+                    if got is None:
+                        stop.set()
+                        return False
+                    seqs[idx] = got
+            finally:
+                bufs.done()
             return True
 
         others: list[list[ChunkItem]] = []
-        with ThreadPoolExecutor(max_workers=_PLANNED_WORKERS) as pool:
+        mapped = self.buf.leased_map() if _MAP and isinstance(self.buf, mr.PreadFile) else None
+        with contextlib.ExitStack() as release, ThreadPoolExecutor(
+                max_workers=_PLANNED_WORKERS) as pool:
+            if mapped is not None:  # (after the pool's exit: the workers done with the map)
+                release.callback(self.buf.release_map, mapped)
             futures = [pool.submit(worker) for _ in range(min(_PLANNED_WORKERS, len(work)))]
             try:
                 for row in table[~block]:
@@ -1670,6 +1677,10 @@ worker a few groups), but no less than :data:`_FAST_GROUP_MIN`. A group costs ab
 checks besides its chunks' own work: 1 MB groups cost 10-15 ms more CPU than 4 MB ones on the
 bench's 4 M samples (docs/session-format.md, "Load time")."""
 _FAST_GROUP_MIN = 256 << 10
+_MAP = True
+"""Read the chunks of the summary path from a memory map of the file under a read lease
+(:meth:`records.PreadFile.leased_map`) where one is to be had, not by pread: 9 ms less CPU of
+the bench's 4 M samples (the copy of 87 MB from the page cache); tests turn it off."""
 
 
 _OP_HEADLESS_CHUNK = -1

@@ -663,6 +663,53 @@ class PreadFile:
             raise Truncated(pos)
         return view
 
+    def leased_map(self):
+        """A read-only memory map of the whole file, taken under a read lease (Linux's
+        ``F_SETLEASE``), or None where there is none to take: the file open for writing in
+        another process (a recording), not this user's, a file system without leases, another
+        OS. While the lease is held no other process can open the file for writing or truncate
+        it — such an open or truncate waits until :meth:`release_map` (at most the kernel's
+        ``lease-break-time``, 45 s) — so no mapped page can vanish under the reader (which
+        would end it with SIGBUS instead of an error a read reports). The lease's break is
+        signalled by SIGURG, ignored unless handled (the default, SIGIO, would end the
+        process). The map saves the copy a ``pread`` makes (docs/session-format.md, "Load
+        time")."""
+        import fcntl
+        import mmap
+        import signal
+
+        if not hasattr(fcntl, "F_SETLEASE") or not hasattr(fcntl, "F_SETSIG"):
+            return None  # pragma: no cover - not Linux
+        try:
+            fcntl.fcntl(self._fd, fcntl.F_SETSIG, signal.SIGURG)
+            fcntl.fcntl(self._fd, fcntl.F_SETLEASE, fcntl.F_RDLCK)
+        except OSError:
+            return None
+        try:
+            if os.fstat(self._fd).st_size != self.size:  # changed since it was opened
+                raise OSError
+            return mmap.mmap(self._fd, self.size, prot=mmap.PROT_READ)
+        except (OSError, ValueError):
+            self._unlease()
+            return None
+
+    def release_map(self, mapped) -> None:
+        """Close a map of :meth:`leased_map` and release its lease (a map still viewed — by a
+        traceback's frames — is left to be freed with them, no longer read)."""
+        try:
+            mapped.close()
+        except BufferError:
+            pass
+        self._unlease()
+
+    def _unlease(self) -> None:
+        import fcntl
+
+        try:
+            fcntl.fcntl(self._fd, fcntl.F_SETLEASE, fcntl.F_UNLCK)
+        except OSError:  # pragma: no cover - the lease was taken on this descriptor
+            pass
+
     def close(self) -> None:
         if self._fd >= 0:
             os.close(self._fd)
