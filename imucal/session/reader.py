@@ -390,8 +390,11 @@ class _Reader:
         self.fixed: dict[int, tuple[np.dtype, _Sink]] = {}
         self.blocks: dict[int, _BlockChannel] = {}
         """The block-layout channels (docs/session-format.md, "The block layout")."""
-        self.indexed_channels: dict[int, tuple[int, ...]] = {}
-        """A verified summary's channel ids of the chunk at each offset (its message indexes)."""
+        self._indexed_channels: dict[int, tuple[int, ...]] = {}
+        self._index_rows: list[tuple[np.ndarray, str]] = []
+        """Chunk index rows parsed at once (:meth:`chunk_indexes`) not yet in the two dicts
+        above and below: they are put there when first looked at (a sound file read by its
+        summary never looks: 1 ms of the main thread's time saved for 2,000 chunks)."""
         self.poses: list[Pose] = []
         self.capacity: dict[int, int] = {}
         self.compressions: set[str] = set()
@@ -415,9 +418,7 @@ class _Reader:
         self.notes: list[str] = []
         self.chunk_sizes: list[int] = []
         self.footer_ok = False
-        self.indexed_sizes: dict[int, tuple[str, int, int]] = {}
-        """A verified summary's (compression, compressed size, uncompressed size) of the chunk
-        at each offset: what a chunk whose own header is damaged is read by."""
+        self._indexed_sizes: dict[int, tuple[str, int, int]] = {}
         self.summary_channels: list[bytes] = []
         """Channel records of a verified summary: they override damaged copies in the data."""
         self.index_table: list[np.ndarray] | None = []
@@ -597,6 +598,29 @@ class _Reader:
         return True
 
     # ------------------------------------------------------------------ 2: the summary
+    @property
+    def indexed_channels(self) -> dict[int, tuple[int, ...]]:
+        """A verified summary's channel ids of the chunk at each offset (its message indexes)."""
+        self._index_dicts()
+        return self._indexed_channels
+
+    @property
+    def indexed_sizes(self) -> dict[int, tuple[str, int, int]]:
+        """A verified summary's (compression, compressed size, uncompressed size) of the chunk
+        at each offset: what a chunk whose own header is damaged is read by."""
+        self._index_dicts()
+        return self._indexed_sizes
+
+    def _index_dicts(self) -> None:
+        for rows, comp in self._index_rows:
+            offs = rows["offset"].tolist()
+            self._indexed_sizes.update(zip(offs, zip(itertools.repeat(comp),
+                                                     rows["compressed"].tolist(),
+                                                     rows["uncompressed"].tolist()), strict=True))
+            self._indexed_channels.update(zip(offs, ((c,) for c in rows["cid"].tolist()),
+                                              strict=True))
+        self._index_rows = []
+
     def read_summary(self) -> tuple[int, list[tuple[int, int]]]:
         """(summary start or 0, chunk (offset, length) pairs the summary indexes). Statistics
         set the capacities only when the summary's CRC checks out (or is absent and the values
@@ -682,13 +706,10 @@ class _Reader:
         rows, comp, taken = got
         off, ln = rows["offset"], rows["length"]
         rows = rows[(off > len(mr.MAGIC)) & (ln <= summary_start) & (off <= summary_start - ln)]
-        offs, lns, cids = rows["offset"].tolist(), rows["length"].tolist(), rows["cid"].tolist()
+        offs, lns = rows["offset"].tolist(), rows["length"].tolist()
         chunks += zip(offs, lns, strict=True)
         self.indexed_offsets.update(offs)
-        self.indexed_sizes.update(zip(offs, zip(itertools.repeat(comp),
-                                                rows["compressed"].tolist(),
-                                                rows["uncompressed"].tolist()), strict=True))
-        self.indexed_channels.update(zip(offs, ((c,) for c in cids), strict=True))
+        self._index_rows.append((rows, comp))  # indexed_sizes and _channels when looked at
         if self.index_table is not None:
             if self.index_table and comp != self.index_compression:
                 self.index_table = None
@@ -1165,8 +1186,8 @@ class _Reader:
             raise _NotFast
         block = np.isin(cid, list(self.blocks))
         n = np.zeros(len(table), np.int64)
-        for c, u in {(c, u) for c, u in zip(cid[block].tolist(), size[block].tolist(),
-                                             strict=True)}:
+        keys = np.unique((cid[block].astype(np.int64) << 33) | size[block])  # (size <= 2**32)
+        for c, u in zip((keys >> 33).tolist(), (keys & ((1 << 33) - 1)).tolist(), strict=True):
             k = self.blocks[c].samples_in(u)
             if not k:
                 raise _NotFast
