@@ -453,3 +453,32 @@ def test_a_leased_map_keeps_the_file_from_being_cut_while_it_is_read(tmp_path):
         assert path.stat().st_size == 0
     finally:
         src.close()
+
+
+def test_every_checked_header_byte_sends_the_file_back_to_the_walk(tmp_path, monkeypatch):
+    """The summary path compares each group's chunk record headers, LZ4 frame headers and the
+    message index headers after them with the bytes the chunk index implies
+    (block_chunks.Expected, made once for the whole table): a bit flipped in any of those
+    bytes of a chunk, its CRC or its LZ4 end mark sends the file back to the
+    walk, which then reads it (the same session and warnings as a walk alone); a flip in the
+    chunk's start or end time, which no reader checks, is read by the summary path as the walk
+    reads it."""
+    path = tmp_path / "s.mcap"
+    _write(path, 20_000, truth=False)
+    with open(path, "rb") as f:
+        index = sorted(make_reader(f).get_summary().chunk_indexes,
+                       key=lambda c: c.chunk_start_offset)
+    chunk = index[len(index) // 2]
+    at, end = chunk.chunk_start_offset, chunk.chunk_start_offset + chunk.chunk_length
+    width = 9 + 8 + 8 + 8 + 4 + 4 + len("lz4") + 8
+    sound = path.read_bytes()
+    positions = [at + i for i in range(width + 19)] + [end - 4 + i for i in range(4 + 15)]
+    for k, pos in enumerate(positions):
+        data = bytearray(sound)
+        data[pos] ^= 1 << (k % 8)
+        path.write_bytes(bytes(data))
+        fast, fast_warn, used = _read(path, monkeypatch, True)
+        walked, walked_warn, _ = _read(path, monkeypatch, False)
+        _same(fast, walked)
+        assert fast_warn == walked_warn
+        assert used == (9 <= pos - at < 25), pos - at

@@ -116,6 +116,8 @@ class Group(NamedTuple):
     rows: np.ndarray
     n: np.ndarray
     start: np.ndarray
+    at: int = 0
+    """The first chunk's row in the table the group was taken from (:class:`Expected`)."""
 
 
 def groups(table: np.ndarray, block: np.ndarray, n: np.ndarray, start: np.ndarray,
@@ -129,7 +131,7 @@ def groups(table: np.ndarray, block: np.ndarray, n: np.ndarray, start: np.ndarra
     csum = np.cumsum(table["uncompressed"][b])
     breaks = np.union1d(np.flatnonzero(np.diff(b) != 1) + 1,
                         np.flatnonzero(np.diff(csum // group_bytes) != 0) + 1)
-    return [(idx, Group(table[idx], n[idx], start[idx]))
+    return [(idx, Group(table[idx], n[idx], start[idx], int(idx[0])))
             for idx in np.split(b, breaks) if idx.size]
 
 
@@ -228,11 +230,6 @@ def chunk_dtype(fields: tuple[tuple[str, str], ...], n: int, stride: int) -> np.
     return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": stride})
 
 
-def _gather(raw: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
-    """Bytes ``at[i] .. at[i] + width`` of ``raw`` for every i, as a (len(at), width) array."""
-    return raw[at[:, None] + np.arange(width)]
-
-
 _LZ4_FLG = 0x78
 """The FLG byte of the LZ4 frames imucal writes: version 1, independent blocks, block
 checksums, the content size (:func:`records.compress`)."""
@@ -264,44 +261,92 @@ _TAIL = np.dtype({"names": ["end", "op", "length", "cid", "nbytes"],
 index record after it."""
 
 
+class Expected:
+    """The bytes of every chunk record's header and of the message index record after it, as
+    they are when they are what a table of verified chunk index entries says (imucal's layout:
+    :func:`read_block_chunks`), made for a whole table at once (once per load, a few numpy
+    calls): a group's bytes are then compared with its rows of these in a few calls, where a
+    field-by-field check took about thirty (0.1-0.2 ms per group). ``head`` holds each record's
+    opcode, length, uncompressed size, the compression name's length and the name, and the
+    compressed size (the times and the CRC are not checked); ``tail`` the message index
+    record's opcode, length, channel and entries' byte length; ``lz4`` a one-block LZ4 frame's
+    magic, FLG, BD and content size (the header checksum apart: :func:`_frame_headers_ok`) and
+    its block's size word (the frame less its 27 other bytes), where ``one`` says such a frame
+    can be the chunk's (its records fit one 64 KB block, its size word fits 31 bits)."""
+
+    def __init__(self, table: np.ndarray, compression: str) -> None:
+        clen = len(compression)
+        width = _CHUNK_FIXED + clen + 8
+        k = len(table)
+        length, size, csize = table["length"], table["uncompressed"], table["compressed"]
+        word = csize - _LZ4_ONE_BLOCK
+        self.one = (size <= mr.LZ4_BLOCK_BYTES) & (word >= 0) & (word < mr.LZ4_STORED)
+        self.valid = length >= _HEAD
+        self.word = np.where(self.one, word, 0)
+        dtype = _head_dtype(clen)
+        e = np.zeros(k, dtype)
+        e["op"], e["length"] = mr.OP_CHUNK, np.where(self.valid, length - _HEAD, 0)
+        e["size"], e["clen"], e["records"] = size, clen, csize
+        e["magic"], e["flg"], e["bd"] = int.from_bytes(mr.LZ4_MAGIC, "little"), _LZ4_FLG, _LZ4_BD
+        e["content"], e["word"] = size, self.word
+        b = e.view(np.uint8).reshape(k, dtype.itemsize)
+        b[:, _CHUNK_FIXED : width - 8] = np.frombuffer(compression.encode(), np.uint8)
+        self.positions = np.r_[0:9, 25:33, 37:width, width : width + 19, 33:37]
+        """The bytes of a chunk record :attr:`head`, :attr:`lz4` and its CRC are taken from."""
+        self.must = 9 + 8 + width - 37
+        self.head = b[:, self.positions[: self.must]]
+        self.lz4 = b[:, width : width + 19]
+        t = np.zeros(k, _TAIL)
+        t["op"], t["length"] = mr.OP_MESSAGE_INDEX, MESSAGE_INDEX_OF_ONE - _HEAD
+        t["cid"], t["nbytes"] = table["cid"], 16
+        self.tail = t.view(np.uint8).reshape(k, _TAIL.itemsize)[:, 4:]
+        self.compression = compression
+
+
+_TAIL_POSITIONS = np.r_[4:19, 0:4]
+"""A chunk's bytes from its last 4 (the LZ4 end mark) through the message index record's
+header, in the order :class:`Expected` compares them: the message index's 15, then the mark."""
+
+
 def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
                       kinds: dict[int, BlockKind], out: dict[int, dict[str, np.ndarray]],
                       bufs: Buffers, check_crc: bool = True,
-                      spans: list[tuple[int, int, int, bool]] | None = None) -> list[int] | None:
+                      spans: list[tuple[int, int, int, bool]] | None = None,
+                      expect: Expected | None = None) -> list[int] | None:
     """Read the chunks of ``group`` (consecutive in the file, each followed by its message
     index, of one ``compression``) into ``out`` (channel id → the output fields, each chunk's
     ``n`` rows from its ``start``); returns each chunk's message sequence number, or None when
     any of them is not as the index says, or does not decompress, or fails its CRC (then the
     rows of this group are to be ignored). ``spans`` gets, per channel, (its id, the group's
     first row, the row after its last, whether the device counter steps only forward in
-    them: :func:`model.counter_steps_forward`, checked here on the worker thread)."""
+    them: :func:`model.counter_steps_forward`, checked here on the worker thread).
+    ``expect``: the table's :class:`Expected` (``group.at`` the group's first row in it), made
+    here for the group without one."""
     t = group.rows
+    if expect is None or expect.compression != compression:
+        expect, a, b = Expected(t, compression), 0, len(t)
+    else:
+        a, b = group.at, group.at + len(t)
     first = int(t["offset"][0])
     raw = bufs.read(src, first, int(t["mi_offset"][-1] + t["mi_length"][-1]) - first)
     rel, length, size, csize, cid = (t["offset"] - first, t["length"], t["uncompressed"],
                                      t["compressed"], t["cid"])
     width = _CHUNK_FIXED + len(compression) + 8
-    head = _gather(raw, rel, width + 19)
-    h = head.view(_head_dtype(len(compression)))[:, 0]
-    tail = _gather(raw, rel + length - 4, 19).view(_TAIL)[:, 0]
-    ok = (h["op"] == mr.OP_CHUNK) & (h["length"] == length - _HEAD) & (h["size"] == size)
-    ok &= (h["clen"] == len(compression)) & (h["records"] == csize)
-    ok &= (tail["op"] == mr.OP_MESSAGE_INDEX) & (tail["length"] == MESSAGE_INDEX_OF_ONE - _HEAD)
-    ok &= (tail["cid"] == cid) & (tail["nbytes"] == 16)
-    if compression:
-        ok &= np.all(head[:, _CHUNK_FIXED : width - 8]
-                     == np.frombuffer(compression.encode(), np.uint8), axis=1)
-    if not ok.all():
+    m = expect.must
+    head = raw[rel[:, None] + expect.positions]
+    tail = raw[(rel + length - 4)[:, None] + _TAIL_POSITIONS]
+    if not (expect.valid[a:b].all() and np.array_equal(head[:, :m], expect.head[a:b])
+            and np.array_equal(tail[:, :15], expect.tail[a:b])):
         return None
     decoder = bufs.decoder if compression == "lz4" else None
     if decoder is not None:  # one-block frames as imucal writes them: the decoder called directly
-        word = h["word"]
-        one = (h["magic"] == int.from_bytes(mr.LZ4_MAGIC, "little")) & (h["flg"] == _LZ4_FLG)
-        one &= (h["bd"] == _LZ4_BD) & (h["content"] == size) & (size <= mr.LZ4_BLOCK_BYTES)
-        one &= (word < mr.LZ4_STORED) & (word + _LZ4_ONE_BLOCK == csize) & (tail["end"] == 0)
-        if not one.all() or not _frame_headers_ok(head[:, width:], size):
+        frames, want = head[:, m : m + 19], expect.lz4[a:b]
+        if not (expect.one[a:b].all() and np.array_equal(frames[:, :14], want[:, :14])
+                and np.array_equal(frames[:, 15:], want[:, 15:]) and not tail[:, 15:].any()
+                and _frame_headers_ok(frames, size)):
             decoder = None
-    crcs, words, at = h["crc"].tolist(), h["word"].tolist(), (rel + width).tolist()
+    crcs = np.ascontiguousarray(head[:, m + 19 :]).view("<u4")[:, 0].tolist()
+    words, at = expect.word[a:b].tolist(), (rel + width).tolist()
     sizes, packed = size.tolist(), csize.tolist()
     seqs: list[int] = [0] * len(t)
     done: dict[int, list[tuple[int, int, bool]]] = {}  # channel -> (first row, end, forward)

@@ -1211,6 +1211,7 @@ class _Reader:
             if self.blocks[c].truth and "q" not in out[c]:
                 out[c].update(_discard(total[c]))
         seqs = np.zeros(len(table), np.int64)
+        expect = bc.Expected(table, self.index_compression)
         taken = itertools.count()
         stop = threading.Event()
         spans: list[tuple[int, int, int, bool]] = []  # (channel, first row, end, forward)
@@ -1222,7 +1223,7 @@ class _Reader:
                 while not stop.is_set() and (g := next(taken)) < len(work):
                     idx, group = work[g]
                     got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds,
-                                               out, bufs, _CHECK_CRC, spans)
+                                               out, bufs, _CHECK_CRC, spans, expect)
                     if got is None:
                         stop.set()
                         return False
