@@ -27,6 +27,16 @@ checksums within it too (finding T15); load ≤ 2.5× np.load, file ≤ 0.7× th
 writing ≥ 1 M samples/s (issue 19 item 6); ≥ 50× faster than mcap (per-sample layout: a block
 session has a message per chunk, so iter_messages is no longer the slow peer).
 
+Measured since (issue 19 item 6: the chunks read from a memory map under a read lease, the
+workers' ufunc buffers at 2048, the counter's order from the uint16 offsets, the headers compared
+as bytes; docs/session-format.md, "Load time"), 4 M samples, fresh processes, 10 interleaved
+rounds of best of 3 against the reader at 1470097 (scratch script; load average 5.4-5.9, wall
+times starved): CPU best 127.6 -> 109.9 ms, median 133.9 -> 116.3 (3.34x -> 2.94x np.load's
+39 ms), peak extra memory 186 -> 167 MB; per thread the main 5.2-5.3 -> 4.7 ms, the workers
+126-144 -> 104-111 ms (two idle cores: about 57-60 ms against 68-77). This script under
+nice -n 10, once before at load average 7 and once after at 7-8 (starved): CPU 0.134 -> 0.130 s
+vs np.load's 0.031 / 0.032 s, peak extra memory 1.34x -> 1.26x decoded.
+
 Measured, block revision 3 (the counts row by row, the counter as a base plus uint16 offsets;
 docs/session-format.md, "Load time"), 4 M samples, against the reader at 3f9c313 on the same
 samples in revision 2 (its layout then). Fresh processes, 8 interleaved rounds of best-of-3 loads
