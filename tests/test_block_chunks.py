@@ -482,3 +482,30 @@ def test_every_checked_header_byte_sends_the_file_back_to_the_walk(tmp_path, mon
         _same(fast, walked)
         assert fast_warn == walked_warn
         assert used == (9 <= pos - at < 25), pos - at
+
+
+def test_groups_are_runs_of_consecutive_block_chunks_of_about_the_group_size():
+    """block_chunks.groups (each group views its rows of the table) equals the plain definition:
+    the block chunks split where another chunk lies between and where the running decompressed
+    size crosses a multiple of the group size, on 500 random tables."""
+    from imucal.session import block_chunks as bc
+
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        k = int(rng.integers(1, 60))
+        table = np.zeros(k, bc.INDEX)
+        table["uncompressed"], table["offset"] = rng.integers(1, 5000, k), np.arange(k)
+        block = rng.random(k) < 0.8
+        n, start = rng.integers(1, 100, k), rng.integers(0, 1000, k)
+        group_bytes = int(rng.integers(1, 20_000))
+        b = np.flatnonzero(block)
+        csum = np.cumsum(table["uncompressed"][b])
+        cuts = [i for i in range(1, len(b))
+                if b[i] != b[i - 1] + 1 or csum[i] // group_bytes != csum[i - 1] // group_bytes]
+        want = [idx for idx in np.split(b, cuts) if idx.size]
+        got = bc.groups(table, block, n, start, group_bytes)
+        assert len(got) == len(want)
+        for idx, (gidx, g) in zip(want, got, strict=True):
+            assert np.array_equal(gidx, idx) and g.at == idx[0]
+            assert np.array_equal(g.rows, table[idx]) and np.array_equal(g.n, n[idx])
+            assert np.array_equal(g.start, start[idx])

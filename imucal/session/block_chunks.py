@@ -131,8 +131,9 @@ def groups(table: np.ndarray, block: np.ndarray, n: np.ndarray, start: np.ndarra
     csum = np.cumsum(table["uncompressed"][b])
     breaks = np.union1d(np.flatnonzero(np.diff(b) != 1) + 1,
                         np.flatnonzero(np.diff(csum // group_bytes) != 0) + 1)
-    return [(idx, Group(table[idx], n[idx], start[idx], int(idx[0])))
-            for idx in np.split(b, breaks) if idx.size]
+    edges = zip(b[np.r_[0, breaks]].tolist(), (b[np.r_[breaks - 1, len(b) - 1]] + 1).tolist(),
+                strict=True)  # each group consecutive rows: views of the table, not copies
+    return [(np.arange(i, j), Group(table[i:j], n[i:j], start[i:j], i)) for i, j in edges]
 
 
 @dataclass(frozen=True)
