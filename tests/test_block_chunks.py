@@ -327,3 +327,185 @@ def test_the_workers_counter_check_equals_the_whole_arrays(tmp_path, monkeypatch
     assert not rd._spans_forward(counter, [(1, 0, 100, False), (1, 100, n, True)])
     assert rd._spans_forward(counter, [(1, 0, 3 * 2048, True), (1, 3 * 2048, n, True)]) == (
         where != "boundary")
+
+
+@pytest.mark.parametrize("where", ["back in a chunk", "repeat in a chunk", "back between chunks",
+                                   "none"])
+def test_the_counter_check_from_the_offsets_equals_the_walk(tmp_path, monkeypatch, where):
+    """Revision 3's workers tell whether the counter steps only forward from each chunk's
+    uint16 offsets (a step within a chunk forward exactly when the offset grows) and the counter
+    at the chunks' edges, groups of several chunks each: a step back inside a chunk (to a value
+    the chunk's offsets still hold), a counter value repeated, a step back from one chunk of a
+    group into the next are each found as by the walk (the same warning and rows)."""
+    n = 12 * 2048
+    raw, counter, dev, log = random_samples(n, seed=4, counter0=(1 << 32) - 7000)  # wraps
+    counter = counter.copy()
+    if where == "back in a chunk":
+        counter[5 * 2048 + 1000 :] -= np.uint32(500)  # offsets 0..999 then 500..: still fit
+    elif where == "repeat in a chunk":
+        counter[7 * 2048 + 50 :] -= np.uint32(1)
+    elif where == "back between chunks":
+        counter[6 * 2048 :] -= np.uint32(3000)
+    path = tmp_path / "c.mcap"
+    with SessionWriter(path, CFG, with_truth=False, layout="blocks") as w:
+        w.write_samples(raw, counter, dev, log)
+    checked: list = []
+    spans_forward = rd._spans_forward
+    monkeypatch.setattr(rd, "_spans_forward", lambda c, sp: checked.append(
+        (sp, spans_forward(c, sp))) or checked[-1][1])
+    fast, fast_warn, used = _read(path, monkeypatch, True)
+    (spans, forward), = checked
+    assert used and 2 <= len(spans) < 12  # groups of several chunks, each checked by a worker
+    assert forward == (where == "none")
+    walked, walked_warn, _ = _read(path, monkeypatch, False)
+    _same(fast, walked)
+    assert fast_warn == walked_warn and bool(fast_warn) == (where != "none")
+
+
+def test_offsets_forward_is_counter_steps_forward():
+    """block_chunks._offsets_forward (from a run's uint16 offsets and its counter) says what
+    model.counter_steps_forward of the counter says, for runs of 1 to 5 chunks of 1 to 40
+    samples, bases near 2³² (the counter wrapping), offsets growing, repeating or falling by
+    any amount, and steps between chunks of 0, ±1, 2³¹ ± 1."""
+    from imucal.session import block_chunks as bc
+    from imucal.session.model import counter_steps_forward
+
+    rng = np.random.default_rng(7)
+    seen = {True: 0, False: 0}
+    for _ in range(3000):
+        k, n = int(rng.integers(1, 6)), int(rng.integers(1, 41))
+        steps = rng.integers(1, 3000, (k, n)).astype(np.int64)
+        steps[:, 0] = 0
+        if rng.random() < 0.5:  # a defect inside a chunk
+            steps[rng.integers(k), rng.integers(n)] = rng.choice([0, -1, -5, -60000])
+        offsets = np.cumsum(steps, axis=1)
+        offsets -= np.minimum(offsets.min(axis=1), 0)[:, None]
+        if offsets.max() > 65535:
+            continue
+        offsets = offsets.astype(np.uint16)
+        base = np.zeros(k, np.int64)
+        base[0] = int(rng.integers(0, 1 << 32)) if rng.random() < 0.5 else (1 << 32) - 100
+        for j in range(1, k):
+            between = int(rng.choice([1, 17, 0, -1, (1 << 31) - 1, 1 << 31, (1 << 31) + 1])) \
+                if rng.random() < 0.3 else int(rng.integers(1, 5000))
+            base[j] = base[j - 1] + int(offsets[j - 1, -1]) + between
+        counter = ((base[:, None] + offsets) % (1 << 32)).astype(np.uint32)
+        want = counter_steps_forward(counter.ravel())
+        assert bc._offsets_forward(offsets, counter) == want, (offsets, base)
+        seen[want] += 1
+    assert min(seen.values()) > 500  # both answers met often
+
+
+def test_the_summary_path_reads_a_map_of_the_file_as_it_reads_by_pread(tmp_path, monkeypatch):
+    """The summary path reads the chunks from a memory map taken under a read lease
+    (records.PreadFile.leased_map): the same session, byte for byte, as by pread; a file open
+    for writing elsewhere (a recording) gets no lease and is read by pread, the same again."""
+    path = tmp_path / "s.mcap"
+    _write(path, 30_001)
+    maps = []
+    leased = mr.PreadFile.leased_map
+
+    def spy(self):
+        maps.append(leased(self))
+        return maps[-1]
+
+    preads = []
+    read_into = mr.PreadFile.read_into
+    monkeypatch.setattr(mr.PreadFile, "leased_map", spy)
+    monkeypatch.setattr(mr.PreadFile, "read_into",
+                        lambda self, *a: preads.append(a) or read_into(self, *a))
+    mapped, mapped_warn, used = _read(path, monkeypatch, True)
+    assert used and maps and maps[-1] is not None and maps[-1].closed
+    assert preads == []  # every group viewed in the map
+    monkeypatch.setattr(rd, "_MAP", False)
+    by_pread, pread_warn, _ = _read(path, monkeypatch, True)
+    _same(mapped, by_pread)
+    assert mapped_warn == pread_warn == []
+    monkeypatch.setattr(mr.PreadFile, "leased_map", spy)
+    with open(path, "r+b"):  # open for writing: no read lease
+        maps.clear()
+        held, _, used = _read(path, monkeypatch, True)
+    assert used and maps == [None]
+    _same(held, by_pread)
+
+
+def test_a_leased_map_keeps_the_file_from_being_cut_while_it_is_read(tmp_path):
+    """While the summary path's map is held, another process's truncate of the file waits for
+    its release (so no mapped page vanishes under the reader, which would end it by SIGBUS):
+    the file keeps its size until then, and is cut only after."""
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "s.mcap"
+    _write(path, 5_000, truth=False)
+    size = path.stat().st_size
+    src = mr.PreadFile(path)
+    try:
+        mapped = src.leased_map()
+        assert mapped is not None and len(mapped) == size
+        cut = subprocess.Popen([sys.executable, "-c", f"import os; os.truncate({str(path)!r}, 0)"])
+        time.sleep(1.0)
+        assert cut.poll() is None and path.stat().st_size == size  # waiting for the lease
+        assert bytes(mapped[-len(mr.MAGIC):]) == mr.MAGIC
+        src.release_map(mapped)
+        assert cut.wait(timeout=30) == 0
+        assert path.stat().st_size == 0
+    finally:
+        src.close()
+
+
+def test_every_checked_header_byte_sends_the_file_back_to_the_walk(tmp_path, monkeypatch):
+    """The summary path compares each group's chunk record headers, LZ4 frame headers and the
+    message index headers after them with the bytes the chunk index implies
+    (block_chunks.Expected, made once for the whole table): a bit flipped in any of those
+    bytes of a chunk, its CRC or its LZ4 end mark sends the file back to the
+    walk, which then reads it (the same session and warnings as a walk alone); a flip in the
+    chunk's start or end time, which no reader checks, is read by the summary path as the walk
+    reads it."""
+    path = tmp_path / "s.mcap"
+    _write(path, 20_000, truth=False)
+    with open(path, "rb") as f:
+        index = sorted(make_reader(f).get_summary().chunk_indexes,
+                       key=lambda c: c.chunk_start_offset)
+    chunk = index[len(index) // 2]
+    at, end = chunk.chunk_start_offset, chunk.chunk_start_offset + chunk.chunk_length
+    width = 9 + 8 + 8 + 8 + 4 + 4 + len("lz4") + 8
+    sound = path.read_bytes()
+    positions = [at + i for i in range(width + 19)] + [end - 4 + i for i in range(4 + 15)]
+    for k, pos in enumerate(positions):
+        data = bytearray(sound)
+        data[pos] ^= 1 << (k % 8)
+        path.write_bytes(bytes(data))
+        fast, fast_warn, used = _read(path, monkeypatch, True)
+        walked, walked_warn, _ = _read(path, monkeypatch, False)
+        _same(fast, walked)
+        assert fast_warn == walked_warn
+        assert used == (9 <= pos - at < 25), pos - at
+
+
+def test_groups_are_runs_of_consecutive_block_chunks_of_about_the_group_size():
+    """block_chunks.groups (each group views its rows of the table) equals the plain definition:
+    the block chunks split where another chunk lies between and where the running decompressed
+    size crosses a multiple of the group size, on 500 random tables."""
+    from imucal.session import block_chunks as bc
+
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        k = int(rng.integers(1, 60))
+        table = np.zeros(k, bc.INDEX)
+        table["uncompressed"], table["offset"] = rng.integers(1, 5000, k), np.arange(k)
+        block = rng.random(k) < 0.8
+        n, start = rng.integers(1, 100, k), rng.integers(0, 1000, k)
+        group_bytes = int(rng.integers(1, 20_000))
+        b = np.flatnonzero(block)
+        csum = np.cumsum(table["uncompressed"][b])
+        cuts = [i for i in range(1, len(b))
+                if b[i] != b[i - 1] + 1 or csum[i] // group_bytes != csum[i - 1] // group_bytes]
+        want = [idx for idx in np.split(b, cuts) if idx.size]
+        got = bc.groups(table, block, n, start, group_bytes)
+        assert len(got) == len(want)
+        for idx, (gidx, g) in zip(want, got, strict=True):
+            assert np.array_equal(gidx, idx) and g.at == idx[0]
+            assert np.array_equal(g.rows, table[idx]) and np.array_equal(g.n, n[idx])
+            assert np.array_equal(g.start, start[idx])

@@ -19,7 +19,9 @@ file the general way, which judges and names the damage (the per-chunk twin is
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import mmap
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -114,6 +116,8 @@ class Group(NamedTuple):
     rows: np.ndarray
     n: np.ndarray
     start: np.ndarray
+    at: int = 0
+    """The first chunk's row in the table the group was taken from (:class:`Expected`)."""
 
 
 def groups(table: np.ndarray, block: np.ndarray, n: np.ndarray, start: np.ndarray,
@@ -127,8 +131,9 @@ def groups(table: np.ndarray, block: np.ndarray, n: np.ndarray, start: np.ndarra
     csum = np.cumsum(table["uncompressed"][b])
     breaks = np.union1d(np.flatnonzero(np.diff(b) != 1) + 1,
                         np.flatnonzero(np.diff(csum // group_bytes) != 0) + 1)
-    return [(idx, Group(table[idx], n[idx], start[idx]))
-            for idx in np.split(b, breaks) if idx.size]
+    edges = zip(b[np.r_[0, breaks]].tolist(), (b[np.r_[breaks - 1, len(b) - 1]] + 1).tolist(),
+                strict=True)  # each group consecutive rows: views of the table, not copies
+    return [(np.arange(i, j), Group(table[i:j], n[i:j], start[i:j], i)) for i, j in edges]
 
 
 @dataclass(frozen=True)
@@ -145,18 +150,39 @@ class BlockKind:
 
 
 class Buffers:
-    """A worker's memory, reused from run to run: the compressed records read, and the slots
-    the chunks decompress into (one buffer per slot size)."""
+    """A worker's memory, reused from run to run: the compressed records read (or, with a
+    memory map of the file, a view of them), and the slots the chunks decompress into (one
+    buffer per slot size)."""
 
-    def __init__(self) -> None:
+    def __init__(self, mapped=None) -> None:
+        self.mapped = mapped
+        """The file's map (:meth:`records.PreadFile.leased_map`), or None: read by pread."""
+        self.viewed: tuple[int, int] | None = None
         self.raw = np.empty(0, np.uint8)
         self.slots: dict[int, np.ndarray] = {}
+        self.decoder = mr.lz4_block_decoder_by_pointers()
+        self.source, self.dest = ctypes.c_void_p(), ctypes.c_void_p()
+        """The decoder's pointer arguments, set per call."""
 
     def read(self, src: mr.PreadFile, pos: int, n: int) -> np.ndarray:
+        if self.mapped is not None:
+            self.done()
+            self.viewed = (pos, n)
+            return np.frombuffer(self.mapped, np.uint8, n, pos)
         if len(self.raw) < n:
             self.raw = np.empty(n, np.uint8)
         src.read_into(pos, n, self.raw)
         return self.raw[:n]
+
+    def done(self) -> None:
+        """Drop the pages of the map last viewed from this process's memory (the page cache
+        keeps them): the map's resident pages stay those of the groups being read, as the
+        pread buffers' would."""
+        if self.viewed is not None:
+            pos, n = self.viewed
+            at = pos - pos % mmap.PAGESIZE
+            self.mapped.madvise(mmap.MADV_DONTNEED, at, pos + n - at)
+            self.viewed = None
 
     def slot_buffer(self, stride: int, k: int) -> np.ndarray:
         """``k`` slots of ``stride`` bytes, the first starting at :data:`SLOT_PHASE` mod 64."""
@@ -166,6 +192,14 @@ class Buffers:
             buf = self.slots[stride] = np.empty(need, np.uint8)
         skip = (SLOT_PHASE - buf.ctypes.data) % 64
         return buf[skip : skip + k * stride]
+
+
+UFUNC_BUFFER = 2048
+"""Elements of numpy's ufunc buffers on a worker thread (``np.setbufsize``; numpy's default
+is 8192). Each time is its base plus uint32 offsets cast to uint64 through these buffers: at
+8192 elements two 64 KB buffers overflow the core's L1 cache, at 2048 (a 1 kHz chunk's row)
+they fit, and the three base-plus-offset sums of 4 M samples take 13 ms of CPU instead of 18
+(docs/session-format.md, "Load time")."""
 
 
 def slot_stride(uncompressed: int) -> int:
@@ -195,11 +229,6 @@ def chunk_dtype(fields: tuple[tuple[str, str], ...], n: int, stride: int) -> np.
         names.append(name)
         offsets.append(head + at)
     return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": stride})
-
-
-def _gather(raw: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
-    """Bytes ``at[i] .. at[i] + width`` of ``raw`` for every i, as a (len(at), width) array."""
-    return raw[at[:, None] + np.arange(width)]
 
 
 _LZ4_FLG = 0x78
@@ -233,47 +262,97 @@ _TAIL = np.dtype({"names": ["end", "op", "length", "cid", "nbytes"],
 index record after it."""
 
 
+class Expected:
+    """The bytes of every chunk record's header and of the message index record after it, as
+    they are when they are what a table of verified chunk index entries says (imucal's layout:
+    :func:`read_block_chunks`), made for a whole table at once (once per load, a few numpy
+    calls): a group's bytes are then compared with its rows of these in a few calls, where a
+    field-by-field check took about thirty (0.1-0.2 ms per group). ``head`` holds each record's
+    opcode, length, uncompressed size, the compression name's length and the name, and the
+    compressed size (the times and the CRC are not checked); ``tail`` the message index
+    record's opcode, length, channel and entries' byte length; ``lz4`` a one-block LZ4 frame's
+    magic, FLG, BD and content size (the header checksum apart: :func:`_frame_headers_ok`) and
+    its block's size word (the frame less its 27 other bytes), where ``one`` says such a frame
+    can be the chunk's (its records fit one 64 KB block, its size word fits 31 bits)."""
+
+    def __init__(self, table: np.ndarray, compression: str) -> None:
+        clen = len(compression)
+        width = _CHUNK_FIXED + clen + 8
+        k = len(table)
+        length, size, csize = table["length"], table["uncompressed"], table["compressed"]
+        word = csize - _LZ4_ONE_BLOCK
+        self.one = (size <= mr.LZ4_BLOCK_BYTES) & (word >= 0) & (word < mr.LZ4_STORED)
+        self.valid = length >= _HEAD
+        self.word = np.where(self.one, word, 0)
+        dtype = _head_dtype(clen)
+        e = np.zeros(k, dtype)
+        e["op"], e["length"] = mr.OP_CHUNK, np.where(self.valid, length - _HEAD, 0)
+        e["size"], e["clen"], e["records"] = size, clen, csize
+        e["magic"], e["flg"], e["bd"] = int.from_bytes(mr.LZ4_MAGIC, "little"), _LZ4_FLG, _LZ4_BD
+        e["content"], e["word"] = size, self.word
+        b = e.view(np.uint8).reshape(k, dtype.itemsize)
+        b[:, _CHUNK_FIXED : width - 8] = np.frombuffer(compression.encode(), np.uint8)
+        self.positions = np.r_[0:9, 25:33, 37:width, width : width + 19, 33:37]
+        """The bytes of a chunk record :attr:`head`, :attr:`lz4` and its CRC are taken from."""
+        self.must = 9 + 8 + width - 37
+        self.head = b[:, self.positions[: self.must]]
+        self.lz4 = b[:, width : width + 19]
+        t = np.zeros(k, _TAIL)
+        t["op"], t["length"] = mr.OP_MESSAGE_INDEX, MESSAGE_INDEX_OF_ONE - _HEAD
+        t["cid"], t["nbytes"] = table["cid"], 16
+        self.tail = t.view(np.uint8).reshape(k, _TAIL.itemsize)[:, 4:]
+        self.compression = compression
+
+
+_TAIL_POSITIONS = np.r_[4:19, 0:4]
+"""A chunk's bytes from its last 4 (the LZ4 end mark) through the message index record's
+header, in the order :class:`Expected` compares them: the message index's 15, then the mark."""
+
+
 def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
                       kinds: dict[int, BlockKind], out: dict[int, dict[str, np.ndarray]],
                       bufs: Buffers, check_crc: bool = True,
-                      spans: list[tuple[int, int, int, bool]] | None = None) -> list[int] | None:
+                      spans: list[tuple[int, int, int, bool]] | None = None,
+                      expect: Expected | None = None) -> list[int] | None:
     """Read the chunks of ``group`` (consecutive in the file, each followed by its message
     index, of one ``compression``) into ``out`` (channel id → the output fields, each chunk's
     ``n`` rows from its ``start``); returns each chunk's message sequence number, or None when
     any of them is not as the index says, or does not decompress, or fails its CRC (then the
     rows of this group are to be ignored). ``spans`` gets, per channel, (its id, the group's
     first row, the row after its last, whether the device counter steps only forward in
-    them: :func:`model.counter_steps_forward`, checked here on the worker thread)."""
+    them: :func:`model.counter_steps_forward`, checked here on the worker thread).
+    ``expect``: the table's :class:`Expected` (``group.at`` the group's first row in it), made
+    here for the group without one."""
     t = group.rows
+    if expect is None or expect.compression != compression:
+        expect, a, b = Expected(t, compression), 0, len(t)
+    else:
+        a, b = group.at, group.at + len(t)
     first = int(t["offset"][0])
     raw = bufs.read(src, first, int(t["mi_offset"][-1] + t["mi_length"][-1]) - first)
     rel, length, size, csize, cid = (t["offset"] - first, t["length"], t["uncompressed"],
                                      t["compressed"], t["cid"])
     width = _CHUNK_FIXED + len(compression) + 8
-    head = _gather(raw, rel, width + 19)
-    h = head.view(_head_dtype(len(compression)))[:, 0]
-    tail = _gather(raw, rel + length - 4, 19).view(_TAIL)[:, 0]
-    ok = (h["op"] == mr.OP_CHUNK) & (h["length"] == length - _HEAD) & (h["size"] == size)
-    ok &= (h["clen"] == len(compression)) & (h["records"] == csize)
-    ok &= (tail["op"] == mr.OP_MESSAGE_INDEX) & (tail["length"] == MESSAGE_INDEX_OF_ONE - _HEAD)
-    ok &= (tail["cid"] == cid) & (tail["nbytes"] == 16)
-    if compression:
-        ok &= np.all(head[:, _CHUNK_FIXED : width - 8]
-                     == np.frombuffer(compression.encode(), np.uint8), axis=1)
-    if not ok.all():
+    m = expect.must
+    head = raw[rel[:, None] + expect.positions]
+    tail = raw[(rel + length - 4)[:, None] + _TAIL_POSITIONS]
+    if not (expect.valid[a:b].all() and np.array_equal(head[:, :m], expect.head[a:b])
+            and np.array_equal(tail[:, :15], expect.tail[a:b])):
         return None
-    decoder = mr.lz4_block_decoder() if compression == "lz4" else None
+    decoder = bufs.decoder if compression == "lz4" else None
     if decoder is not None:  # one-block frames as imucal writes them: the decoder called directly
-        word = h["word"]
-        one = (h["magic"] == int.from_bytes(mr.LZ4_MAGIC, "little")) & (h["flg"] == _LZ4_FLG)
-        one &= (h["bd"] == _LZ4_BD) & (h["content"] == size) & (size <= mr.LZ4_BLOCK_BYTES)
-        one &= (word < mr.LZ4_STORED) & (word + _LZ4_ONE_BLOCK == csize) & (tail["end"] == 0)
-        if not one.all() or not _frame_headers_ok(head[:, width:], size):
+        frames, want = head[:, m : m + 19], expect.lz4[a:b]
+        if not (expect.one[a:b].all() and np.array_equal(frames[:, :14], want[:, :14])
+                and np.array_equal(frames[:, 15:], want[:, 15:]) and not tail[:, 15:].any()
+                and _frame_headers_ok(frames, size)):
             decoder = None
-    crcs, words, at = h["crc"].tolist(), h["word"].tolist(), (rel + width).tolist()
+    crcs = np.ascontiguousarray(head[:, m + 19 :]).view("<u4")[:, 0].tolist()
+    words, at = expect.word[a:b].tolist(), (rel + width).tolist()
     sizes, packed = size.tolist(), csize.tolist()
     seqs: list[int] = [0] * len(t)
+    done: dict[int, list[tuple[int, int, bool]]] = {}  # channel -> (first row, end, forward)
     base = raw.ctypes.data
+    source, dest = bufs.source, bufs.dest
     for run in _runs(cid, group.n, size, group.start):
         i0 = run[0]
         stride = slot_stride(sizes[i0])
@@ -282,7 +361,8 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
         for j, i in enumerate(run):
             slot = slots[j * stride : j * stride + sizes[i]]
             if decoder is not None:
-                if decoder(base + at[i] + 19, to + j * stride, words[i], sizes[i]) != sizes[i]:
+                source.value, dest.value = base + at[i] + 19, to + j * stride
+                if decoder(source, dest, words[i], sizes[i]) != sizes[i]:
                     return None
             else:
                 try:
@@ -297,17 +377,38 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
         c0 = int(cid[i0])
         n0, start0 = int(group.n[i0]), int(group.start[i0])
         rec = slots.view(chunk_dtype(kinds[c0].fields, n0, stride))
-        if not _decode_run(rec, kinds[c0], c0, n0, sizes[i0], start0, out[c0]):
+        forward = _decode_run(rec, kinds[c0], c0, n0, sizes[i0], start0, out[c0])
+        if forward is None:
             return None
+        done.setdefault(c0, []).append((start0, start0 + len(run) * n0, forward))
         for j, seq in enumerate(rec["sequence"].tolist()):
             seqs[run[j]] = seq
     if spans is not None:
-        for c in set(cid.tolist()):
-            mine = cid == c
-            lo, hi = int(group.start[mine].min()), int((group.start + group.n)[mine].max())
-            if hi - lo == int(group.n[mine].sum()):  # the channel's rows, one after another
-                spans.append((c, lo, hi, counter_steps_forward(out[c]["counter"][lo:hi])))
+        for c, runs in done.items():
+            spans.append((c, *_runs_forward(runs, out[c]["counter"])))
     return seqs
+
+
+def _runs_forward(runs: list[tuple[int, int, bool]], counter: np.ndarray
+                  ) -> tuple[int, int, bool]:
+    """(first row, end, whether the device counter steps only forward in them) of one
+    channel's decoded runs of a group ((first row, end, whether it steps only forward within
+    the run) each): forward when every run is and so is each step from one run into the next,
+    its rows following each other; not forward when they leave rows between them (the main
+    thread's :func:`reader._spans_forward` then reads no span as covering them)."""
+    runs = sorted(runs)
+    lo, hi = runs[0][0], runs[-1][1]
+    forward = all(r[2] for r in runs) and all(a[1] == b[0] for a, b in zip(runs[:-1], runs[1:],
+                                                                           strict=True))
+    if forward and len(runs) > 1:
+        at = np.array([r[0] for r in runs[1:]], np.int64)
+        forward = bool(np.all(counter[at] - counter[at - 1] - np.uint32(1) < _FORWARD))
+    return lo, hi, forward
+
+
+_FORWARD = np.uint32((1 << 31) - 1)
+"""A forward step of the uint32 counter less one, modulo 2³², is below this
+(:func:`model.counter_steps_forward`)."""
 
 
 _HEADER_CHECKSUMS: dict[int, int] = {}
@@ -354,10 +455,11 @@ def _runs(cid: np.ndarray, n: np.ndarray, size: np.ndarray, start: np.ndarray
 
 
 def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, start: int,
-                dest: dict[str, np.ndarray]) -> bool:
+                dest: dict[str, np.ndarray]) -> bool | None:
     """Check ``rec`` (chunks of channel ``cid``, ``size`` bytes and ``n`` samples each, their
-    output rows consecutive from ``start``) and copy every field into ``dest``; False when a
-    record is not the block message the index says (nothing copied then)."""
+    output rows consecutive from ``start``) and copy every field into ``dest``; None when a
+    record is not the block message the index says (nothing copied then), else whether the
+    device counter of these rows steps only forward (:func:`model.counter_steps_forward`)."""
     k = len(rec)
     ok = (rec["opcode"] == mr.OP_MESSAGE) & (rec["length"] == size - _HEAD)
     ok &= (rec["channel_id"] == cid) & (rec["encap"] == ss.CDR_LE_HEADER)
@@ -365,20 +467,22 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
         if ss.is_sequence(dt):
             ok &= rec["n_" + name] == n * ss.sequence_width(dt)
     if not ok.all():
-        return False
+        return None
     a, b = start, start + k * n
 
     def rows(name: str, *shape: int) -> np.ndarray:
         return dest[name][a:b].reshape(k, n, *shape)
 
     if kind.revision == 3:  # bases plus offsets, and the counts of each chunk in one copy
-        np.add(rec["counter_offset"], rec["counter_base"][:, None], out=rows("counter"),
+        counter = rows("counter")
+        np.add(rec["counter_offset"], rec["counter_base"][:, None], out=counter,
                casting="unsafe")  # uint32: modulo 2**32
+        forward = _offsets_forward(rec["counter_offset"], counter)  # (the offsets in cache)
         for name, base, off in (("device_time_us", "device_time_base_us", "device_time_offset_us"),
                                 ("log_time", "log_time_base_ns", "log_time_offset_ns")):
             np.add(rec[off], rec[base][:, None], out=rows(name))
         rows("raw", 7)[...] = rec["counts"]
-        return True
+        return forward
     rows("counter")[...] = rec["counter"]
     if kind.truth:
         q, omega = rows("q", 4), rows("omega", 3)
@@ -387,7 +491,7 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
         for j, name in enumerate(("wx", "wy", "wz")):
             omega[:, :, j] = rec[name]
         rows("log_time")[...] = rec["log_time"][:, None]
-        return True
+        return counter_steps_forward(dest["counter"][a:b])
     if kind.offsets:  # revision 2: a base plus each sample's offset from it
         for name, base, off in (("device_time_us", "device_time_base_us", "device_time_offset_us"),
                                 ("log_time", "log_time_base_ns", "log_time_offset_ns")):
@@ -400,4 +504,18 @@ def _decode_run(rec: np.ndarray, kind: BlockKind, cid: int, n: int, size: int, s
     raw = rows("raw", 7)
     for j, name in enumerate(ss.RAW_COLUMNS):
         raw[:, :, j] = rec[name]
-    return True
+    return counter_steps_forward(dest["counter"][a:b])
+
+
+def _offsets_forward(offsets: np.ndarray, counter: np.ndarray) -> bool:
+    """Whether the counter of a run of revision-3 chunks (``counter``: its k × n rows, each
+    chunk's base plus its uint16 ``offsets``) steps only forward, as
+    :func:`model.counter_steps_forward` of its rows says, from the offsets (2 bytes a sample,
+    in the slots just decoded, instead of passes over the 4-byte counter): a step within a
+    chunk is the offsets' difference (under 2¹⁶ either way, so forward — 1 to 2³¹ − 1 modulo
+    2³² — exactly when the offset grows), and the steps from one chunk into the next are those
+    of the counter itself."""
+    if offsets.shape[1] > 1 and bool(np.less_equal(offsets[:, 1:], offsets[:, :-1]).any()):
+        return False
+    steps = counter[1:, 0] - counter[:-1, -1] - np.uint32(1)  # uint32: modulo 2**32
+    return bool(np.all(steps < _FORWARD))

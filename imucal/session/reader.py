@@ -390,8 +390,11 @@ class _Reader:
         self.fixed: dict[int, tuple[np.dtype, _Sink]] = {}
         self.blocks: dict[int, _BlockChannel] = {}
         """The block-layout channels (docs/session-format.md, "The block layout")."""
-        self.indexed_channels: dict[int, tuple[int, ...]] = {}
-        """A verified summary's channel ids of the chunk at each offset (its message indexes)."""
+        self._indexed_channels: dict[int, tuple[int, ...]] = {}
+        self._index_rows: list[tuple[np.ndarray, str]] = []
+        """Chunk index rows parsed at once (:meth:`chunk_indexes`) not yet in the two dicts
+        above and below: they are put there when first looked at (a sound file read by its
+        summary never looks: 1 ms of the main thread's time saved for 2,000 chunks)."""
         self.poses: list[Pose] = []
         self.capacity: dict[int, int] = {}
         self.compressions: set[str] = set()
@@ -415,9 +418,7 @@ class _Reader:
         self.notes: list[str] = []
         self.chunk_sizes: list[int] = []
         self.footer_ok = False
-        self.indexed_sizes: dict[int, tuple[str, int, int]] = {}
-        """A verified summary's (compression, compressed size, uncompressed size) of the chunk
-        at each offset: what a chunk whose own header is damaged is read by."""
+        self._indexed_sizes: dict[int, tuple[str, int, int]] = {}
         self.summary_channels: list[bytes] = []
         """Channel records of a verified summary: they override damaged copies in the data."""
         self.index_table: list[np.ndarray] | None = []
@@ -597,6 +598,29 @@ class _Reader:
         return True
 
     # ------------------------------------------------------------------ 2: the summary
+    @property
+    def indexed_channels(self) -> dict[int, tuple[int, ...]]:
+        """A verified summary's channel ids of the chunk at each offset (its message indexes)."""
+        self._index_dicts()
+        return self._indexed_channels
+
+    @property
+    def indexed_sizes(self) -> dict[int, tuple[str, int, int]]:
+        """A verified summary's (compression, compressed size, uncompressed size) of the chunk
+        at each offset: what a chunk whose own header is damaged is read by."""
+        self._index_dicts()
+        return self._indexed_sizes
+
+    def _index_dicts(self) -> None:
+        for rows, comp in self._index_rows:
+            offs = rows["offset"].tolist()
+            self._indexed_sizes.update(zip(offs, zip(itertools.repeat(comp),
+                                                     rows["compressed"].tolist(),
+                                                     rows["uncompressed"].tolist()), strict=True))
+            self._indexed_channels.update(zip(offs, ((c,) for c in rows["cid"].tolist()),
+                                              strict=True))
+        self._index_rows = []
+
     def read_summary(self) -> tuple[int, list[tuple[int, int]]]:
         """(summary start or 0, chunk (offset, length) pairs the summary indexes). Statistics
         set the capacities only when the summary's CRC checks out (or is absent and the values
@@ -682,13 +706,10 @@ class _Reader:
         rows, comp, taken = got
         off, ln = rows["offset"], rows["length"]
         rows = rows[(off > len(mr.MAGIC)) & (ln <= summary_start) & (off <= summary_start - ln)]
-        offs, lns, cids = rows["offset"].tolist(), rows["length"].tolist(), rows["cid"].tolist()
+        offs, lns = rows["offset"].tolist(), rows["length"].tolist()
         chunks += zip(offs, lns, strict=True)
         self.indexed_offsets.update(offs)
-        self.indexed_sizes.update(zip(offs, zip(itertools.repeat(comp),
-                                                rows["compressed"].tolist(),
-                                                rows["uncompressed"].tolist()), strict=True))
-        self.indexed_channels.update(zip(offs, ((c,) for c in cids), strict=True))
+        self._index_rows.append((rows, comp))  # indexed_sizes and _channels when looked at
         if self.index_table is not None:
             if self.index_table and comp != self.index_compression:
                 self.index_table = None
@@ -1165,8 +1186,8 @@ class _Reader:
             raise _NotFast
         block = np.isin(cid, list(self.blocks))
         n = np.zeros(len(table), np.int64)
-        for c, u in {(c, u) for c, u in zip(cid[block].tolist(), size[block].tolist(),
-                                             strict=True)}:
+        keys = np.unique((cid[block].astype(np.int64) << 33) | size[block])  # (size <= 2**32)
+        for c, u in zip((keys >> 33).tolist(), (keys & ((1 << 33) - 1)).tolist(), strict=True):
             k = self.blocks[c].samples_in(u)
             if not k:
                 raise _NotFast
@@ -1190,24 +1211,33 @@ class _Reader:
             if self.blocks[c].truth and "q" not in out[c]:
                 out[c].update(_discard(total[c]))
         seqs = np.zeros(len(table), np.int64)
+        expect = bc.Expected(table, self.index_compression)
         taken = itertools.count()
         stop = threading.Event()
         spans: list[tuple[int, int, int, bool]] = []  # (channel, first row, end, forward)
 
         def worker() -> bool:
-            bufs = bc.Buffers()
-            while not stop.is_set() and (g := next(taken)) < len(work):
-                idx, group = work[g]
-                got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds, out,
-                                           bufs, _CHECK_CRC, spans)
-                if got is None:
-                    stop.set()
-                    return False
-                seqs[idx] = got
+            np.setbufsize(bc.UFUNC_BUFFER)  # this thread's ufuncs (a pool thread of this load)
+            bufs = bc.Buffers(mapped)
+            try:
+                while not stop.is_set() and (g := next(taken)) < len(work):
+                    idx, group = work[g]
+                    got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds,
+                                               out, bufs, _CHECK_CRC, spans, expect)
+                    if got is None:
+                        stop.set()
+                        return False
+                    seqs[idx] = got
+            finally:
+                bufs.done()
             return True
 
         others: list[list[ChunkItem]] = []
-        with ThreadPoolExecutor(max_workers=_PLANNED_WORKERS) as pool:
+        mapped = self.buf.leased_map() if _MAP and isinstance(self.buf, mr.PreadFile) else None
+        with contextlib.ExitStack() as release, ThreadPoolExecutor(
+                max_workers=_PLANNED_WORKERS) as pool:
+            if mapped is not None:  # (after the pool's exit: the workers done with the map)
+                release.callback(self.buf.release_map, mapped)
             futures = [pool.submit(worker) for _ in range(min(_PLANNED_WORKERS, len(work)))]
             try:
                 for row in table[~block]:
@@ -1669,6 +1699,10 @@ worker a few groups), but no less than :data:`_FAST_GROUP_MIN`. A group costs ab
 checks besides its chunks' own work: 1 MB groups cost 10-15 ms more CPU than 4 MB ones on the
 bench's 4 M samples (docs/session-format.md, "Load time")."""
 _FAST_GROUP_MIN = 256 << 10
+_MAP = True
+"""Read the chunks of the summary path from a memory map of the file under a read lease
+(:meth:`records.PreadFile.leased_map`) where one is to be had, not by pread: 9 ms less CPU of
+the bench's 4 M samples (the copy of 87 MB from the page cache); tests turn it off."""
 
 
 _OP_HEADLESS_CHUNK = -1
