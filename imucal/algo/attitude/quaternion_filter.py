@@ -222,6 +222,15 @@ class QuaternionFilterSettings:
     level_gate: float = 4.0
     """An anchor's update is used only when its innovation is within this many σ
     (Mahalanobis, 2 degrees of freedom, with the bias's covariance)."""
+    level_gyro_scale_sigma: float = 0.03 / math.sqrt(3.0)
+    """1σ of each of the gyro's scale errors the filter does not model, as a fraction (the
+    datasheet's ±3 % sensitivity tolerance, uniform): between two anchors they turn frame I
+    by E·∫R·ω dt, a tilt that is not the bias, added to the anchor's measurement variance
+    along its principal axes. A sustained rate (a flight's circuit turning one way) makes it
+    large: without it the anchors of simulated flights (raw, seeds 1–12) took 1–3 % × the
+    turn's rate as bias, the final estimate up to 8.9σ off (finding T9-12)."""
+    level_gyro_cross_axis_sigma: float = 0.02 / math.sqrt(3.0)
+    """The same for each cross-axis error (the datasheet's ±2 %)."""
     bias_estimation: bool = True
     """False: the bias stays at its initial value."""
     butterworth: bool = True
@@ -303,7 +312,8 @@ _REJOIN = 30
 _TURN_H = 31
 _LV_ACC, _LV_NORM, _LV_MIN, _LV_SIG2, _LV_MAX, _LV_GATE2, _LV_ARW2, _LV_VIBR = range(32, 40)
 _LV_POSE = 40
-_N_COEF = 41
+_LV_SCALE2, _LV_CROSS2 = 41, 42
+_N_COEF = 43
 
 
 @dataclass(frozen=True)
@@ -359,6 +369,10 @@ class QuaternionCoefficients:
     """The gyro's noise density squared, (rad/s)²/Hz."""
     level_vibration_ratio: float = 1.5
     level_pose_cos: float = 1.0
+    level_gyro_scale_var: float = 0.0
+    """Variance of each of the gyro's scale errors (the diagonal of its matrix's error)."""
+    level_gyro_cross_var: float = 0.0
+    """Variance of each of its cross-axis errors (the off-diagonal entries)."""
 
     @classmethod
     def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray,
@@ -396,7 +410,9 @@ class QuaternionCoefficients:
             level_max_s=s.level_max_s, level_gate2=s.level_gate ** 2,
             level_arw2=math.radians(s.level_gyro_noise_dps_per_sqrt_hz) ** 2,
             level_vibration_ratio=s.level_vibration_ratio,
-            level_pose_cos=math.cos(math.radians(s.level_pose_deg)))
+            level_pose_cos=math.cos(math.radians(s.level_pose_deg)),
+            level_gyro_scale_var=s.level_gyro_scale_sigma ** 2,
+            level_gyro_cross_var=s.level_gyro_cross_axis_sigma ** 2)
 
     def as_array(self) -> np.ndarray:
         a = np.zeros(_N_COEF)
@@ -423,6 +439,7 @@ class QuaternionCoefficients:
             self.level_gate2
         a[_LV_ARW2], a[_LV_VIBR] = self.level_arw2, self.level_vibration_ratio
         a[_LV_POSE] = self.level_pose_cos
+        a[_LV_SCALE2], a[_LV_CROSS2] = self.level_gyro_scale_var, self.level_gyro_cross_var
         return a
 
 
@@ -550,6 +567,27 @@ def _anchor_update(la, gx, gy, gz, coef, P, x, H, e, w, S, Si, PHt, K, ns):
     nu = math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
     u1x, u1y, u1z = u1x / nu, u1y / nu, u1z / nu
     u2x, u2y, u2z = gy * u1z - gz * u1y, gz * u1x - gx * u1z, gx * u1y - gy * u1x
+    # what the gyro's matrix errors E (unmodelled; scale and cross-axis, independent) turned
+    # frame I by since the last anchor, Σ E_il·∫R[:, i]·ω_l dt: its covariance C (2×2 in
+    # u₁, u₂), whose principal axes become the basis (the rest of the noise is isotropic)
+    c00 = 0.0
+    c01 = 0.0
+    c11 = 0.0
+    for i in range(3):
+        for q in range(3):
+            o = _LA_SM - _LA_HAVE + 9 * i + 3 * q
+            v1 = u1x * la[o] + u1y * la[o + 1] + u1z * la[o + 2]
+            v2 = u2x * la[o] + u2y * la[o + 1] + u2z * la[o + 2]
+            s2 = coef[_LV_SCALE2] if i == q else coef[_LV_CROSS2]
+            c00 += s2 * v1 * v1
+            c01 += s2 * v1 * v2
+            c11 += s2 * v2 * v2
+    phi = 0.5 * math.atan2(2.0 * c01, c00 - c11)
+    cp, sp = math.cos(phi), math.sin(phi)
+    lam0 = c00 * cp * cp + 2.0 * c01 * cp * sp + c11 * sp * sp
+    lam1 = c00 * sp * sp - 2.0 * c01 * cp * sp + c11 * cp * cp
+    u1x, u1y, u1z, u2x, u2y, u2z = cp * u1x + sp * u2x, cp * u1y + sp * u2y, \
+        cp * u1z + sp * u2z, cp * u2x - sp * u1x, cp * u2y - sp * u1y, cp * u2z - sp * u1z
     # g1 × g2
     cx = la[2] * gz - la[3] * gy
     cy = la[3] * gx - la[1] * gz
@@ -572,8 +610,8 @@ def _anchor_update(la, gx, gy, gz, coef, P, x, H, e, w, S, Si, PHt, K, ns):
     for r in range(2):
         ei = -clip if -clip > e[r] else e[r]
         e[r] = clip if clip < ei else ei
-    w[0] = (2.0 * coef[_LV_SIG2] + coef[_LV_ARW2] * tt) / (tt * tt)
-    w[1] = w[0]
+    w[0] = (2.0 * coef[_LV_SIG2] + coef[_LV_ARW2] * tt + max(lam0, 0.0)) / (tt * tt)
+    w[1] = (2.0 * coef[_LV_SIG2] + coef[_LV_ARW2] * tt + max(lam1, 0.0)) / (tt * tt)
     w[2] = 1.0
     # the gate: eᵀ(H6·P·H6ᵀ + W)⁻¹e over the two rows
     Pb = np.empty((3, 3))
@@ -615,11 +653,13 @@ _QCS = 289  # q_c where the turn condition began (turn_horizontal)
 # the tilt anchor (level_acc_mps2): whether there is one, its gravity in frame I (3), since it
 # ∫R dt (9), ∫R·b̂ dt (3), ∫θ dt, the time; the tight steady detector's time; the vibration
 # power (|a − short average|², averaged like the long average) now and at the anchor; the
-# accelerometer's direction in the sensor frame at the anchor (3)
+# accelerometer's direction in the sensor frame at the anchor (3); ∫R[:, i]·ω_l dt since it
+# (27, i the column of R, l the rate's axis: what the gyro's matrix errors turned frame I by)
 _LA_HAVE, _LA_G, _LA_M, _LA_MB, _LA_TH, _LA_T, _LA_RUN = 293, 294, 297, 306, 309, 310, 311
 _LA_VIB, _LA_VIB0, _LA_POSE = 312, 313, 314
-_NLA = 24
-STATE_SIZE = 317
+_LA_SM = 317  # since the anchor ∫R[:, i]·ω_l dt (27: i the column, l the rate's axis)
+_NLA = 51
+STATE_SIZE = 344
 
 
 @njit(cache=True, nogil=True)
@@ -943,6 +983,11 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     la[4 + j] += r0 * ds
                     la[7 + j] += r1 * ds
                     la[10 + j] += r2 * ds
+                    for qa in range(3):  # the gyro's matrix errors' turn, per entry
+                        wq = (gyr[k, qa] - b[qa]) * ds
+                        la[_LA_SM - _LA_HAVE + 9 * j + 3 * qa] += r0 * wq
+                        la[_LA_SM - _LA_HAVE + 9 * j + 3 * qa + 1] += r1 * wq
+                        la[_LA_SM - _LA_HAVE + 9 * j + 3 * qa + 2] += r2 * wq
                 r0, r1, r2 = _rot(gw, gx, gy, gz, b[0], b[1], b[2])
                 la[13] += r0 * ds
                 la[14] += r1 * ds
@@ -1019,6 +1064,8 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     la[21 + i] = ra[i] / nra
                 la[1], la[2], la[3] = ax_, ay_, az_
                 for i in range(4, 18):
+                    la[i] = 0.0
+                for i in range(_LA_SM - _LA_HAVE, _NLA):
                     la[i] = 0.0
             if at_rest:
                 for i in range(3):
