@@ -788,12 +788,18 @@ board nobody calibrated is anywhere within it."""
 
 def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]
                    ) -> QuaternionFilterSettings:
-    """``qs`` with the bound of the bias's temperature coefficient narrowed to what a
+    """``qs`` with the tilt anchors' gyro matrix and accelerometer direction errors narrowed
+    to a calibration's residual when one was applied (finding T9-12), and the bound of the
+    bias's temperature coefficient narrowed to what a
     temperature model leaves (``bias_tempco_tempcal_dps_per_c``) when the calibration's model
     corrected every sample within its valid range (docs/temperature-calibration.md); as given
     otherwise (no model, or samples outside its range, where it is clamped)."""
-    from imucal.io.calibration_file import TEMPERATURE_MODEL_APPLIED
+    from imucal.io.calibration_file import CALIBRATION_APPLIED, TEMPERATURE_MODEL_APPLIED
 
+    if CALIBRATION_APPLIED in data.notes:  # the tilt anchors' sensor errors: what is left
+        qs = replace(qs, level_accel_tilt_sigma_rad=qs.level_accel_tilt_calibrated_sigma_rad,
+                     level_gyro_scale_sigma=qs.level_gyro_scale_calibrated_sigma,
+                     level_gyro_cross_axis_sigma=qs.level_gyro_scale_calibrated_sigma)
     if TEMPERATURE_MODEL_APPLIED not in data.notes or data.temp is None:
         return qs
     notes.append(f"temperature model applied: the gyro's remaining temperature coefficient "

@@ -231,6 +231,21 @@ class QuaternionFilterSettings:
     turn's rate as bias, the final estimate up to 8.9σ off (finding T9-12)."""
     level_gyro_cross_axis_sigma: float = 0.02 / math.sqrt(3.0)
     """The same for each cross-axis error (the datasheet's ±2 %)."""
+    level_accel_tilt_sigma_rad: float = 0.031
+    """1σ of the accelerometer's direction error per axis perpendicular to gravity, rad,
+    the same at two anchors in the same pose but turned with the sensor: what the heading
+    turned between them (R₂ − R₁, the strapdown's rotations) makes of it is added to the
+    anchor's measurement variance, and the pose's own change (≤ level_pose_deg) too, at the
+    same σ per radian. Uncalibrated, the datasheet's offsets (±50 mg on x, y, uniform:
+    0.029 rad) and cross-axis (±2 %: 0.012) make 0.031 rad; fuse takes
+    level_accel_tilt_calibrated_sigma_rad after a calibration."""
+    level_accel_tilt_calibrated_sigma_rad: float = 0.002
+    """The same after a calibration (imucal calibrate's six positions: its residual, the
+    fit's error and what the offsets move with temperature, taken as 2 mrad); fuse uses it
+    when the data say the calibration was applied."""
+    level_gyro_scale_calibrated_sigma: float = 0.003
+    """level_gyro_scale_sigma and level_gyro_cross_axis_sigma after a calibration (a tenth of
+    the datasheet's tolerance, as for the temperature coefficient)."""
     bias_estimation: bool = True
     """False: the bias stays at its initial value."""
     butterworth: bool = True
@@ -312,8 +327,8 @@ _REJOIN = 30
 _TURN_H = 31
 _LV_ACC, _LV_NORM, _LV_MIN, _LV_SIG2, _LV_MAX, _LV_GATE2, _LV_ARW2, _LV_VIBR = range(32, 40)
 _LV_POSE = 40
-_LV_SCALE2, _LV_CROSS2 = 41, 42
-_N_COEF = 43
+_LV_SCALE2, _LV_CROSS2, _LV_ACC_TILT2 = 41, 42, 43
+_N_COEF = 44
 
 
 @dataclass(frozen=True)
@@ -373,6 +388,8 @@ class QuaternionCoefficients:
     """Variance of each of the gyro's scale errors (the diagonal of its matrix's error)."""
     level_gyro_cross_var: float = 0.0
     """Variance of each of its cross-axis errors (the off-diagonal entries)."""
+    level_accel_tilt_var_rad2: float = 0.0
+    """Variance of the accelerometer's direction error per axis ⊥ gravity, rad²."""
 
     @classmethod
     def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray,
@@ -412,7 +429,8 @@ class QuaternionCoefficients:
             level_vibration_ratio=s.level_vibration_ratio,
             level_pose_cos=math.cos(math.radians(s.level_pose_deg)),
             level_gyro_scale_var=s.level_gyro_scale_sigma ** 2,
-            level_gyro_cross_var=s.level_gyro_cross_axis_sigma ** 2)
+            level_gyro_cross_var=s.level_gyro_cross_axis_sigma ** 2,
+            level_accel_tilt_var_rad2=s.level_accel_tilt_sigma_rad ** 2)
 
     def as_array(self) -> np.ndarray:
         a = np.zeros(_N_COEF)
@@ -440,6 +458,7 @@ class QuaternionCoefficients:
         a[_LV_ARW2], a[_LV_VIBR] = self.level_arw2, self.level_vibration_ratio
         a[_LV_POSE] = self.level_pose_cos
         a[_LV_SCALE2], a[_LV_CROSS2] = self.level_gyro_scale_var, self.level_gyro_cross_var
+        a[_LV_ACC_TILT2] = self.level_accel_tilt_var_rad2
         return a
 
 
@@ -552,7 +571,8 @@ def _bias_cov(P, th, Pb):
 
 
 @njit(cache=True, nogil=True)
-def _anchor_update(la, gx, gy, gz, coef, P, x, H, e, w, S, Si, PHt, K, ns):
+def _anchor_update(la, gx, gy, gz, qw, qx, qy, qz, pose, coef, P, x, H, e, w, S, Si, PHt, K,
+                   ns):
     """The tilt anchor's Kalman update, in place (x, P; ``la``: the anchor's state, _NLA values
     from _LA_HAVE): the new anchor's gravity (gx, gy, gz; unit, frame I) against the last's,
     g₁ × g₂ = the frame's turn ∫R·(b − b̂) dt perpendicular to gravity, its two components in
@@ -582,6 +602,26 @@ def _anchor_update(la, gx, gy, gz, coef, P, x, H, e, w, S, Si, PHt, K, ns):
             c00 += s2 * v1 * v1
             c01 += s2 * v1 * v2
             c11 += s2 * v2 * v2
+    # the accelerometer's direction error δn (sensor frame, ⊥ n₁, σ² per axis) as the sensor
+    # turned: (R₂ − R₁)·δn, R₁ the strapdown's at the last anchor (q_g there), R₂ now
+    va = coef[_LV_ACC_TILT2]
+    o = _LA_Q - _LA_HAVE
+    n1x, n1y, n1z = la[21], la[22], la[23]
+    a2x, a2y, a2z = _rot(qw, -qx, -qy, -qz, u1x, u1y, u1z)
+    a1x, a1y, a1z = _rot(la[o], -la[o + 1], -la[o + 2], -la[o + 3], u1x, u1y, u1z)
+    d1x, d1y, d1z = a2x - a1x, a2y - a1y, a2z - a1z
+    a2x, a2y, a2z = _rot(qw, -qx, -qy, -qz, u2x, u2y, u2z)
+    a1x, a1y, a1z = _rot(la[o], -la[o + 1], -la[o + 2], -la[o + 3], u2x, u2y, u2z)
+    d2x, d2y, d2z = a2x - a1x, a2y - a1y, a2z - a1z
+    m1 = d1x * n1x + d1y * n1y + d1z * n1z
+    m2 = d2x * n1x + d2y * n1y + d2z * n1z
+    c00 += va * (d1x * d1x + d1y * d1y + d1z * d1z - m1 * m1)
+    c01 += va * (d1x * d2x + d1y * d2y + d1z * d2z - m1 * m2)
+    c11 += va * (d2x * d2x + d2y * d2y + d2z * d2z - m2 * m2)
+    # and the pose's own change: |δn₂ − δn₁| ≈ σ per axis × the angle, 2(1 − cos)
+    cpose = 1.0 if pose > 1.0 else pose
+    c00 += va * 2.0 * (1.0 - cpose)
+    c11 += va * 2.0 * (1.0 - cpose)
     phi = 0.5 * math.atan2(2.0 * c01, c00 - c11)
     cp, sp = math.cos(phi), math.sin(phi)
     lam0 = c00 * cp * cp + 2.0 * c01 * cp * sp + c11 * sp * sp
@@ -654,12 +694,14 @@ _QCS = 289  # q_c where the turn condition began (turn_horizontal)
 # ∫R dt (9), ∫R·b̂ dt (3), ∫θ dt, the time; the tight steady detector's time; the vibration
 # power (|a − short average|², averaged like the long average) now and at the anchor; the
 # accelerometer's direction in the sensor frame at the anchor (3); ∫R[:, i]·ω_l dt since it
-# (27, i the column of R, l the rate's axis: what the gyro's matrix errors turned frame I by)
+# (27, i the column of R, l the rate's axis: what the gyro's matrix errors turned frame I by);
+# the strapdown's attitude q_g at the anchor (4)
 _LA_HAVE, _LA_G, _LA_M, _LA_MB, _LA_TH, _LA_T, _LA_RUN = 293, 294, 297, 306, 309, 310, 311
 _LA_VIB, _LA_VIB0, _LA_POSE = 312, 313, 314
 _LA_SM = 317  # since the anchor ∫R[:, i]·ω_l dt (27: i the column, l the rate's axis)
-_NLA = 51
-STATE_SIZE = 344
+_LA_Q = 344  # the strapdown's q_g at the anchor (4)
+_NLA = 55
+STATE_SIZE = 348
 
 
 @njit(cache=True, nogil=True)
@@ -1054,7 +1096,8 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 pose = (ra[0] * la[21] + ra[1] * la[22] + ra[2] * la[23]) / nra
                 if la[0] > 0.0 and la[17] > 0.0 and v1 <= r2 * v0 and v0 <= r2 * v1 \
                         and pose > coef[_LV_POSE]:  # and the same pose (level_pose_deg)
-                    if _anchor_update(la, ax_, ay_, az_, coef, P, x, H, e, w, S, Si,
+                    if _anchor_update(la, ax_, ay_, az_, gw, gx, gy, gz, pose, coef, P, x,
+                                      H, e, w, S, Si,
                                       PHt, K, 6 if coupled else 3):
                         b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, \
                             x[2] + x[5] * th
@@ -1063,6 +1106,8 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 for i in range(3):
                     la[21 + i] = ra[i] / nra
                 la[1], la[2], la[3] = ax_, ay_, az_
+                la[_LA_Q - _LA_HAVE], la[_LA_Q - _LA_HAVE + 1] = gw, gx
+                la[_LA_Q - _LA_HAVE + 2], la[_LA_Q - _LA_HAVE + 3] = gy, gz
                 for i in range(4, 18):
                     la[i] = 0.0
                 for i in range(_LA_SM - _LA_HAVE, _NLA):
