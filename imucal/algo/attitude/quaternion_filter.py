@@ -1110,7 +1110,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 la[_LA_Q - _LA_HAVE + 2], la[_LA_Q - _LA_HAVE + 3] = gy, gz
                 for i in range(4, 18):
                     la[i] = 0.0
-                for i in range(_LA_SM - _LA_HAVE, _NLA):
+                for i in range(_LA_SM - _LA_HAVE, _LA_Q - _LA_HAVE):
                     la[i] = 0.0
             if at_rest:
                 for i in range(3):
@@ -1197,20 +1197,39 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
 
 
 def anchor_reference(anc: dict, g2: np.ndarray, c: QuaternionCoefficients, x: np.ndarray,
-                     P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     P: np.ndarray, q2: np.ndarray | None = None, pose: float = 1.0
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_anchor_update` written with numpy: the state (x, P) after the anchor ``anc``
-    (its gravity "g", the sums "M", "MB", "TH", "T" since) met the new one's gravity ``g2``
-    (as it was when the χ² gate refuses it)."""
+    (its gravity "g", the sums "M", "MB", "TH", "T", "SM" (∫R[:, i]·ω_l dt, [i, l]) since,
+    its strapdown attitude "q" and accelerometer direction "pose") met the new one's gravity
+    ``g2`` at the strapdown attitude ``q2`` (default: the anchor's), the cosine of the pose
+    change ``pose`` (as it was when the χ² gate refuses it)."""
     g1, tt = anc["g"], anc["T"]
     a = np.array([1.0, 0.0, 0.0]) if abs(g2[0]) < 0.6 else np.array([0.0, 1.0, 0.0])
     u1 = np.cross(a, g2)
     u1 = u1 / np.linalg.norm(u1)
     U = np.stack([u1, np.cross(g2, u1)])
+    # the gyro's matrix errors' turn and the accelerometer's direction error turned with the
+    # sensor: their covariance in U, whose principal axes become the basis
+    sm = anc.get("SM", np.zeros((3, 3, 3)))
+    var_e = np.where(np.eye(3, dtype=bool), c.level_gyro_scale_var, c.level_gyro_cross_var)
+    V = np.einsum("rk,ilk->ril", U, sm)  # u_r · ∫R[:, i]·ω_l dt
+    C = np.einsum("ril,sil,il->rs", V, V, var_e)
+    q1 = anc.get("q", np.array([1.0, 0.0, 0.0, 0.0]))
+    D = quat.to_matrix(q2 if q2 is not None else q1).T @ U.T - quat.to_matrix(q1).T @ U.T
+    n1 = anc.get("pose", np.array([0.0, 0.0, 1.0]))
+    Pp = np.eye(3) - np.outer(n1, n1)
+    C = C + c.level_accel_tilt_var_rad2 * (D.T @ Pp @ D + 2.0 * (1.0 - min(pose, 1.0)) * np.eye(2))
+    phi = 0.5 * math.atan2(2.0 * C[0, 1], C[0, 0] - C[1, 1])
+    cp, sp = math.cos(phi), math.sin(phi)
+    U = np.stack([cp * U[0] + sp * U[1], cp * U[1] - sp * U[0]])
+    lam = np.array([C[0, 0] * cp * cp + 2 * C[0, 1] * cp * sp + C[1, 1] * sp * sp,
+                    C[0, 0] * sp * sp - 2 * C[0, 1] * cp * sp + C[1, 1] * cp * cp])
     th = anc["TH"] / tt
     H = U @ anc["M"] / tt
     e = U @ np.cross(g1, g2) / tt - (H @ (x[:3] + x[3:] * th) - U @ anc["MB"] / tt)
     e = np.clip(e, -c.bias_clip_rad_s, c.bias_clip_rad_s)
-    W = np.eye(2) * (2.0 * c.level_tilt_var_rad2 + c.level_arw2 * tt) / tt ** 2
+    W = np.diag(2.0 * c.level_tilt_var_rad2 + c.level_arw2 * tt + np.maximum(lam, 0.0)) / tt ** 2
     H6 = np.hstack([H, th * H])
     S = H6 @ P @ H6.T + W
     if e @ np.linalg.solve(S, e) > c.level_gate2:
@@ -1354,6 +1373,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             else:
                 R_g = quat.to_matrix(q_g)
                 anc["M"] = anc["M"] + R_g * ds
+                anc["SM"] = anc["SM"] + np.einsum("ki,l->ilk", R_g, (gyr[k] - b) * ds)
                 anc["MB"] = anc["MB"] + R_g @ b * ds
                 anc["TH"] += th * ds
                 anc["T"] += ds
@@ -1390,10 +1410,10 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                 pose = ra / np.linalg.norm(ra)
                 if anc is not None and anc["T"] > 0 and vib <= r2 * anc["vib"] \
                         and anc["vib"] <= r2 * vib and pose @ anc["pose"] > c.level_pose_cos:
-                    x, P = anchor_reference(anc, g2, c, x, P)
+                    x, P = anchor_reference(anc, g2, c, x, P, q_g, float(pose @ anc["pose"]))
                     b = x[:3] + x[3:] * th
                 anc = {"g": g2, "M": np.zeros((3, 3)), "MB": np.zeros(3), "TH": 0.0, "T": 0.0,
-                       "vib": vib, "pose": pose}
+                       "vib": vib, "pose": pose, "SM": np.zeros((3, 3, 3)), "q": q_g.copy()}
             if at_rest:
                 update = np.eye(3), np.maximum(rv, 1e-16) * c.rest_noise_factor_s / dt, rg - b
             elif corr is not None and not disturbed and settle_time >= c.turn_settle_s:
