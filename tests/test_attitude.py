@@ -393,6 +393,7 @@ def test_tilt_anchors_and_horizontal_turns_kernel_equals_reference():
         DEFAULT_QUATERNION,
         METHOD_QUATERNION,
         QuaternionCoefficients,
+        calibrated_anchors,
         filter_reference,
         initial_variance,
         run_quaternion_filter,
@@ -403,7 +404,9 @@ def test_tilt_anchors_and_horizontal_turns_kernel_equals_reference():
     t, g, a, temp, q_true, bias = _anchored_motion()
     b0, s0 = g[:200].mean(axis=0), np.full(3, 2e-4)
     runs = {}
-    for name, s in (("off", DEFAULT_QUATERNION), ("on", METHOD_QUATERNION)):
+    # an ideal sensor: as calibrated (the anchors' sensor-error terms at a calibration's)
+    for name, s in (("off", DEFAULT_QUATERNION), ("on", calibrated_anchors(METHOD_QUATERNION)),
+                    ("raw", METHOD_QUATERNION)):
         fast = run_quaternion_filter(g, a, t, q_true[0], s, b0, s0, None, temp=temp)
         c = QuaternionCoefficients.from_settings(s, t, uses_temperature(temp, s))
         ref = filter_reference(g, a, t, c, q_true[0], b0, initial_variance(s, s0), None,
@@ -421,6 +424,11 @@ def test_tilt_anchors_and_horizontal_turns_kernel_equals_reference():
     assert np.all(on.bias_sigma[-1, :2] < 0.7 * off.bias_sigma[-1, :2])
     assert on.bias_sigma[-1, 2] == pytest.approx(off.bias_sigma[-1, 2], rel=0.02)
     assert off.turning[t > 27.5].sum() > 250 and not on.turning.any()
+    # uncalibrated (the datasheet's sensor errors, which the yaw between the pauses turns):
+    # the anchors say less, and the σ says so
+    raw = runs["raw"]
+    assert np.all(np.abs(raw.bias[-1] - bias[-1]) < 2.0 * raw.bias_sigma[-1])
+    assert np.all(raw.bias_sigma[-1, :2] > on.bias_sigma[-1, :2])
 
 
 def test_quaternion_filter_correction_leaves_heading():

@@ -45,6 +45,7 @@ from imucal.algo.attitude.offline_bias import (
 )
 from imucal.algo.attitude.quaternion_filter import (
     METHOD_QUATERNION,
+    calibrated_anchors,
     QuaternionFilterResult,
     QuaternionFilterSettings,
     filter_blocks,
@@ -797,9 +798,7 @@ def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]
     from imucal.io.calibration_file import CALIBRATION_APPLIED, TEMPERATURE_MODEL_APPLIED
 
     if CALIBRATION_APPLIED in data.notes:  # the tilt anchors' sensor errors: what is left
-        qs = replace(qs, level_accel_tilt_sigma_rad=qs.level_accel_tilt_calibrated_sigma_rad,
-                     level_gyro_scale_sigma=qs.level_gyro_scale_calibrated_sigma,
-                     level_gyro_cross_axis_sigma=qs.level_gyro_scale_calibrated_sigma)
+        qs = calibrated_anchors(qs)
     if TEMPERATURE_MODEL_APPLIED not in data.notes or data.temp is None:
         return qs
     notes.append(f"temperature model applied: the gyro's remaining temperature coefficient "

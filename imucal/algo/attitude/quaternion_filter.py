@@ -239,13 +239,15 @@ class QuaternionFilterSettings:
     same σ per radian. Uncalibrated, the datasheet's offsets (±50 mg on x, y, uniform:
     0.029 rad) and cross-axis (±2 %: 0.012) make 0.031 rad; fuse takes
     level_accel_tilt_calibrated_sigma_rad after a calibration."""
-    level_accel_tilt_calibrated_sigma_rad: float = 0.002
-    """The same after a calibration (imucal calibrate's six positions: its residual, the
-    fit's error and what the offsets move with temperature, taken as 2 mrad); fuse uses it
-    when the data say the calibration was applied."""
-    level_gyro_scale_calibrated_sigma: float = 0.003
-    """level_gyro_scale_sigma and level_gyro_cross_axis_sigma after a calibration (a tenth of
-    the datasheet's tolerance, as for the temperature coefficient)."""
+    level_accel_tilt_calibrated_sigma_rad: float = 0.001
+    """The same after a calibration, rad: the fit's own error (a simulated multi-position
+    calibration's offsets ≈ 1 mm/s², angles ≈ 0.015°: 0.1–0.3 mrad) and what the offsets move
+    with the temperature since (the datasheet's ±0.5 mg/°C, uniform, over 3 °C: 0.9 mrad);
+    fuse uses it when the data say a calibration was applied."""
+    level_gyro_scale_calibrated_sigma: float = 0.0015
+    """level_gyro_scale_sigma and level_gyro_cross_axis_sigma after a calibration: a
+    multi-position calibration's gyro matrix 1σ (``gyro.matrix_sigma`` of simulated sessions:
+    0.0001–0.0015, the larger taken)."""
     bias_estimation: bool = True
     """False: the bias stays at its initial value."""
     butterworth: bool = True
@@ -315,6 +317,16 @@ temperature part alone (the simulator's truth) gives 1.21, 1.03, 0.38° there ag
 VQF's 0.23, 0.32, 0.32°: on 2 and 3 the gyro's rate random walk cancelled the warm-up's
 trend, which six axes do not see in level flight (bench_attitude.py prints the drift per
 case)."""
+
+def calibrated_anchors(s: QuaternionFilterSettings) -> QuaternionFilterSettings:
+    """``s`` with the tilt anchors' sensor errors (the accelerometer's direction, the gyro's
+    scale and cross-axis) at what a calibration leaves (its ``…_calibrated_…`` settings)."""
+    from dataclasses import replace
+
+    return replace(s, level_accel_tilt_sigma_rad=s.level_accel_tilt_calibrated_sigma_rad,
+                   level_gyro_scale_sigma=s.level_gyro_scale_calibrated_sigma,
+                   level_gyro_cross_axis_sigma=s.level_gyro_scale_calibrated_sigma)
+
 
 # indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
 _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
