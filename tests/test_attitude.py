@@ -425,10 +425,11 @@ def test_tilt_anchors_and_horizontal_turns_kernel_equals_reference():
     assert on.bias_sigma[-1, 2] == pytest.approx(off.bias_sigma[-1, 2], rel=0.02)
     assert off.turning[t > 27.5].sum() > 250 and not on.turning.any()
     # uncalibrated (the datasheet's sensor errors, which the yaw between the pauses turns):
-    # the anchors say less, and the σ says so
+    # the anchors say less (between the two), and the σ says so
     raw = runs["raw"]
-    assert np.all(np.abs(raw.bias[-1] - bias[-1]) < 2.0 * raw.bias_sigma[-1])
-    assert np.all(raw.bias_sigma[-1, :2] > on.bias_sigma[-1, :2])
+    e_raw = np.abs(raw.bias[-1] - bias[-1])
+    assert np.all(e_on[:2] < e_raw[:2]) and np.all(e_raw[:2] < e_off[:2]), (e_raw, e_on, e_off)
+    assert np.all(raw.bias_sigma[-1, :2] > 1.2 * on.bias_sigma[-1, :2])
 
 
 def test_quaternion_filter_correction_leaves_heading():

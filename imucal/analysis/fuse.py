@@ -45,9 +45,9 @@ from imucal.algo.attitude.offline_bias import (
 )
 from imucal.algo.attitude.quaternion_filter import (
     METHOD_QUATERNION,
-    calibrated_anchors,
     QuaternionFilterResult,
     QuaternionFilterSettings,
+    calibrated_anchors,
     filter_blocks,
     run_quaternion_filter,
 )
