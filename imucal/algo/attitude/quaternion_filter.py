@@ -55,7 +55,13 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          long average in frame I is the vertical without the low-pass's wander. From one
          anchor to the next, frame I turns gravity's direction by ∫R·(b − b̂) dt: an update
          of the bias along the axes the tilts in between made horizontal (the body's z too
-         when it tilted), worth what two directions to 1.5 mrad allow, gated by χ². The
+         when it tilted), worth what two directions to 1.5 mrad allow, less what the
+         sensor's errors the filter does not model make of them: the gyro's scale and
+         cross-axis errors × the rotation in between (E·∫R·ω dt) and the accelerometer's
+         direction error turned with the sensor's heading and pose — the datasheet's,
+         or a calibration's residual when one was applied (without them a flight's
+         sustained turns were taken as bias: raw simulated flights ended 5–9σ off,
+         finding T9-12) — gated by χ². The
          correction's rate above is a sample's worth of the same thing buried in the
          wander (on a simulated flight a 10 s window's mean misses by 1–3 mrad/s, where two
          hovers 12 s apart measure the drift to ≈ 0.1 mrad/s). Anchors are compared only in
