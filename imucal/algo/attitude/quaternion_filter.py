@@ -234,7 +234,8 @@ class QuaternionFilterSettings:
     by E·∫R·ω dt, a tilt that is not the bias, added to the anchor's measurement variance
     along its principal axes. A sustained rate (a flight's circuit turning one way) makes it
     large: without it the anchors of simulated flights (raw, seeds 1–12) took 1–3 % × the
-    turn's rate as bias, the final estimate up to 8.9σ off (finding T9-12)."""
+    turn's rate as bias, the final estimate up to 8.9σ off (finding T9-12); with it and
+    level_accel_tilt_sigma_rad, within 2σ on 35 of 36 axes, largest 2.7σ."""
     level_gyro_cross_axis_sigma: float = 0.02 / math.sqrt(3.0)
     """The same for each cross-axis error (the datasheet's ±2 %)."""
     level_accel_tilt_sigma_rad: float = 0.031
@@ -253,7 +254,8 @@ class QuaternionFilterSettings:
     level_gyro_scale_calibrated_sigma: float = 0.0015
     """level_gyro_scale_sigma and level_gyro_cross_axis_sigma after a calibration: a
     multi-position calibration's gyro matrix 1σ (``gyro.matrix_sigma`` of simulated sessions:
-    0.0001–0.0015, the larger taken)."""
+    0.0001–0.0015, the larger taken). On the benchmark's exactly calibrated flights it costs
+    held-out flight seed 9's yaw 1.99° → 2.49° (VQF 2.49°; 2.02° at 0)."""
     bias_estimation: bool = True
     """False: the bias stays at its initial value."""
     butterworth: bool = True
