@@ -55,7 +55,13 @@ Structure (inspired by the published structure of VQF, Laidig & Seel 2023; writt
          long average in frame I is the vertical without the low-pass's wander. From one
          anchor to the next, frame I turns gravity's direction by ∫R·(b − b̂) dt: an update
          of the bias along the axes the tilts in between made horizontal (the body's z too
-         when it tilted), worth what two directions to 1.5 mrad allow, gated by χ². The
+         when it tilted), worth what two directions to 1.5 mrad allow, less what the
+         sensor's errors the filter does not model make of them: the gyro's scale and
+         cross-axis errors × the rotation in between (E·∫R·ω dt) and the accelerometer's
+         direction error turned with the sensor's heading and pose — the datasheet's,
+         or a calibration's residual when one was applied (without them a flight's
+         sustained turns were taken as bias: raw simulated flights ended 5–9σ off,
+         finding T9-12) — gated by χ². The
          correction's rate above is a sample's worth of the same thing buried in the
          wander (on a simulated flight a 10 s window's mean misses by 1–3 mrad/s, where two
          hovers 12 s apart measure the drift to ≈ 0.1 mrad/s). Anchors are compared only in
@@ -222,6 +228,34 @@ class QuaternionFilterSettings:
     level_gate: float = 4.0
     """An anchor's update is used only when its innovation is within this many σ
     (Mahalanobis, 2 degrees of freedom, with the bias's covariance)."""
+    level_gyro_scale_sigma: float = 0.03 / math.sqrt(3.0)
+    """1σ of each of the gyro's scale errors the filter does not model, as a fraction (the
+    datasheet's ±3 % sensitivity tolerance, uniform): between two anchors they turn frame I
+    by E·∫R·ω dt, a tilt that is not the bias, added to the anchor's measurement variance
+    along its principal axes. A sustained rate (a flight's circuit turning one way) makes it
+    large: without it the anchors of simulated flights (raw, seeds 1–12) took 1–3 % × the
+    turn's rate as bias, the final estimate up to 8.9σ off (finding T9-12); with it and
+    level_accel_tilt_sigma_rad, within 2σ on 35 of 36 axes, largest 2.7σ."""
+    level_gyro_cross_axis_sigma: float = 0.02 / math.sqrt(3.0)
+    """The same for each cross-axis error (the datasheet's ±2 %)."""
+    level_accel_tilt_sigma_rad: float = 0.031
+    """1σ of the accelerometer's direction error per axis perpendicular to gravity, rad,
+    the same at two anchors in the same pose but turned with the sensor: what the heading
+    turned between them (R₂ − R₁, the strapdown's rotations) makes of it is added to the
+    anchor's measurement variance, and the pose's own change (≤ level_pose_deg) too, at the
+    same σ per radian. Uncalibrated, the datasheet's offsets (±50 mg on x, y, uniform:
+    0.029 rad) and cross-axis (±2 %: 0.012) make 0.031 rad; fuse takes
+    level_accel_tilt_calibrated_sigma_rad after a calibration."""
+    level_accel_tilt_calibrated_sigma_rad: float = 0.001
+    """The same after a calibration, rad: the fit's own error (a simulated multi-position
+    calibration's offsets ≈ 1 mm/s², angles ≈ 0.015°: 0.1–0.3 mrad) and what the offsets move
+    with the temperature since (the datasheet's ±0.5 mg/°C, uniform, over 3 °C: 0.9 mrad);
+    fuse uses it when the data say a calibration was applied."""
+    level_gyro_scale_calibrated_sigma: float = 0.0015
+    """level_gyro_scale_sigma and level_gyro_cross_axis_sigma after a calibration: a
+    multi-position calibration's gyro matrix 1σ (``gyro.matrix_sigma`` of simulated sessions:
+    0.0001–0.0015, the larger taken). On the benchmark's exactly calibrated flights it costs
+    held-out flight seed 9's yaw 1.99° → 2.49° (VQF 2.49°; 2.02° at 0)."""
     bias_estimation: bool = True
     """False: the bias stays at its initial value."""
     butterworth: bool = True
@@ -292,6 +326,16 @@ VQF's 0.23, 0.32, 0.32°: on 2 and 3 the gyro's rate random walk cancelled the w
 trend, which six axes do not see in level flight (bench_attitude.py prints the drift per
 case)."""
 
+def calibrated_anchors(s: QuaternionFilterSettings) -> QuaternionFilterSettings:
+    """``s`` with the tilt anchors' sensor errors (the accelerometer's direction, the gyro's
+    scale and cross-axis) at what a calibration leaves (its ``…_calibrated_…`` settings)."""
+    from dataclasses import replace
+
+    return replace(s, level_accel_tilt_sigma_rad=s.level_accel_tilt_calibrated_sigma_rad,
+                   level_gyro_scale_sigma=s.level_gyro_scale_calibrated_sigma,
+                   level_gyro_cross_axis_sigma=s.level_gyro_scale_calibrated_sigma)
+
+
 # indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
 _B0, _B1, _B2, _A1, _A2 = 0, 1, 2, 3, 4
 _TAU, _REST_MIN, _REST_TAU, _REST_SHORT, _REST_GYR, _REST_ACC = 5, 6, 7, 8, 9, 10
@@ -303,7 +347,8 @@ _REJOIN = 30
 _TURN_H = 31
 _LV_ACC, _LV_NORM, _LV_MIN, _LV_SIG2, _LV_MAX, _LV_GATE2, _LV_ARW2, _LV_VIBR = range(32, 40)
 _LV_POSE = 40
-_N_COEF = 41
+_LV_SCALE2, _LV_CROSS2, _LV_ACC_TILT2 = 41, 42, 43
+_N_COEF = 44
 
 
 @dataclass(frozen=True)
@@ -359,6 +404,12 @@ class QuaternionCoefficients:
     """The gyro's noise density squared, (rad/s)²/Hz."""
     level_vibration_ratio: float = 1.5
     level_pose_cos: float = 1.0
+    level_gyro_scale_var: float = 0.0
+    """Variance of each of the gyro's scale errors (the diagonal of its matrix's error)."""
+    level_gyro_cross_var: float = 0.0
+    """Variance of each of its cross-axis errors (the off-diagonal entries)."""
+    level_accel_tilt_var_rad2: float = 0.0
+    """Variance of the accelerometer's direction error per axis ⊥ gravity, rad²."""
 
     @classmethod
     def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray,
@@ -396,7 +447,10 @@ class QuaternionCoefficients:
             level_max_s=s.level_max_s, level_gate2=s.level_gate ** 2,
             level_arw2=math.radians(s.level_gyro_noise_dps_per_sqrt_hz) ** 2,
             level_vibration_ratio=s.level_vibration_ratio,
-            level_pose_cos=math.cos(math.radians(s.level_pose_deg)))
+            level_pose_cos=math.cos(math.radians(s.level_pose_deg)),
+            level_gyro_scale_var=s.level_gyro_scale_sigma ** 2,
+            level_gyro_cross_var=s.level_gyro_cross_axis_sigma ** 2,
+            level_accel_tilt_var_rad2=s.level_accel_tilt_sigma_rad ** 2)
 
     def as_array(self) -> np.ndarray:
         a = np.zeros(_N_COEF)
@@ -423,6 +477,8 @@ class QuaternionCoefficients:
             self.level_gate2
         a[_LV_ARW2], a[_LV_VIBR] = self.level_arw2, self.level_vibration_ratio
         a[_LV_POSE] = self.level_pose_cos
+        a[_LV_SCALE2], a[_LV_CROSS2] = self.level_gyro_scale_var, self.level_gyro_cross_var
+        a[_LV_ACC_TILT2] = self.level_accel_tilt_var_rad2
         return a
 
 
@@ -535,7 +591,8 @@ def _bias_cov(P, th, Pb):
 
 
 @njit(cache=True, nogil=True)
-def _anchor_update(la, gx, gy, gz, coef, P, x, H, e, w, S, Si, PHt, K, ns):
+def _anchor_update(la, gx, gy, gz, qw, qx, qy, qz, pose, coef, P, x, H, e, w, S, Si, PHt, K,
+                   ns):
     """The tilt anchor's Kalman update, in place (x, P; ``la``: the anchor's state, _NLA values
     from _LA_HAVE): the new anchor's gravity (gx, gy, gz; unit, frame I) against the last's,
     g₁ × g₂ = the frame's turn ∫R·(b − b̂) dt perpendicular to gravity, its two components in
@@ -550,6 +607,47 @@ def _anchor_update(la, gx, gy, gz, coef, P, x, H, e, w, S, Si, PHt, K, ns):
     nu = math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
     u1x, u1y, u1z = u1x / nu, u1y / nu, u1z / nu
     u2x, u2y, u2z = gy * u1z - gz * u1y, gz * u1x - gx * u1z, gx * u1y - gy * u1x
+    # what the gyro's matrix errors E (unmodelled; scale and cross-axis, independent) turned
+    # frame I by since the last anchor, Σ E_il·∫R[:, i]·ω_l dt: its covariance C (2×2 in
+    # u₁, u₂), whose principal axes become the basis (the rest of the noise is isotropic)
+    c00 = 0.0
+    c01 = 0.0
+    c11 = 0.0
+    for i in range(3):
+        for q in range(3):
+            o = _LA_SM - _LA_HAVE + 9 * i + 3 * q
+            v1 = u1x * la[o] + u1y * la[o + 1] + u1z * la[o + 2]
+            v2 = u2x * la[o] + u2y * la[o + 1] + u2z * la[o + 2]
+            s2 = coef[_LV_SCALE2] if i == q else coef[_LV_CROSS2]
+            c00 += s2 * v1 * v1
+            c01 += s2 * v1 * v2
+            c11 += s2 * v2 * v2
+    # the accelerometer's direction error δn (sensor frame, ⊥ n₁, σ² per axis) as the sensor
+    # turned: (R₂ − R₁)·δn, R₁ the strapdown's at the last anchor (q_g there), R₂ now
+    va = coef[_LV_ACC_TILT2]
+    o = _LA_Q - _LA_HAVE
+    n1x, n1y, n1z = la[21], la[22], la[23]
+    a2x, a2y, a2z = _rot(qw, -qx, -qy, -qz, u1x, u1y, u1z)
+    a1x, a1y, a1z = _rot(la[o], -la[o + 1], -la[o + 2], -la[o + 3], u1x, u1y, u1z)
+    d1x, d1y, d1z = a2x - a1x, a2y - a1y, a2z - a1z
+    a2x, a2y, a2z = _rot(qw, -qx, -qy, -qz, u2x, u2y, u2z)
+    a1x, a1y, a1z = _rot(la[o], -la[o + 1], -la[o + 2], -la[o + 3], u2x, u2y, u2z)
+    d2x, d2y, d2z = a2x - a1x, a2y - a1y, a2z - a1z
+    m1 = d1x * n1x + d1y * n1y + d1z * n1z
+    m2 = d2x * n1x + d2y * n1y + d2z * n1z
+    c00 += va * (d1x * d1x + d1y * d1y + d1z * d1z - m1 * m1)
+    c01 += va * (d1x * d2x + d1y * d2y + d1z * d2z - m1 * m2)
+    c11 += va * (d2x * d2x + d2y * d2y + d2z * d2z - m2 * m2)
+    # and the pose's own change: |δn₂ − δn₁| ≈ σ per axis × the angle, 2(1 − cos)
+    cpose = 1.0 if pose > 1.0 else pose
+    c00 += va * 2.0 * (1.0 - cpose)
+    c11 += va * 2.0 * (1.0 - cpose)
+    phi = 0.5 * math.atan2(2.0 * c01, c00 - c11)
+    cp, sp = math.cos(phi), math.sin(phi)
+    lam0 = c00 * cp * cp + 2.0 * c01 * cp * sp + c11 * sp * sp
+    lam1 = c00 * sp * sp - 2.0 * c01 * cp * sp + c11 * cp * cp
+    u1x, u1y, u1z, u2x, u2y, u2z = cp * u1x + sp * u2x, cp * u1y + sp * u2y, \
+        cp * u1z + sp * u2z, cp * u2x - sp * u1x, cp * u2y - sp * u1y, cp * u2z - sp * u1z
     # g1 × g2
     cx = la[2] * gz - la[3] * gy
     cy = la[3] * gx - la[1] * gz
@@ -572,8 +670,8 @@ def _anchor_update(la, gx, gy, gz, coef, P, x, H, e, w, S, Si, PHt, K, ns):
     for r in range(2):
         ei = -clip if -clip > e[r] else e[r]
         e[r] = clip if clip < ei else ei
-    w[0] = (2.0 * coef[_LV_SIG2] + coef[_LV_ARW2] * tt) / (tt * tt)
-    w[1] = w[0]
+    w[0] = (2.0 * coef[_LV_SIG2] + coef[_LV_ARW2] * tt + max(lam0, 0.0)) / (tt * tt)
+    w[1] = (2.0 * coef[_LV_SIG2] + coef[_LV_ARW2] * tt + max(lam1, 0.0)) / (tt * tt)
     w[2] = 1.0
     # the gate: eᵀ(H6·P·H6ᵀ + W)⁻¹e over the two rows
     Pb = np.empty((3, 3))
@@ -615,11 +713,15 @@ _QCS = 289  # q_c where the turn condition began (turn_horizontal)
 # the tilt anchor (level_acc_mps2): whether there is one, its gravity in frame I (3), since it
 # ∫R dt (9), ∫R·b̂ dt (3), ∫θ dt, the time; the tight steady detector's time; the vibration
 # power (|a − short average|², averaged like the long average) now and at the anchor; the
-# accelerometer's direction in the sensor frame at the anchor (3)
+# accelerometer's direction in the sensor frame at the anchor (3); ∫R[:, i]·ω_l dt since it
+# (27, i the column of R, l the rate's axis: what the gyro's matrix errors turned frame I by);
+# the strapdown's attitude q_g at the anchor (4)
 _LA_HAVE, _LA_G, _LA_M, _LA_MB, _LA_TH, _LA_T, _LA_RUN = 293, 294, 297, 306, 309, 310, 311
 _LA_VIB, _LA_VIB0, _LA_POSE = 312, 313, 314
-_NLA = 24
-STATE_SIZE = 317
+_LA_SM = 317  # since the anchor ∫R[:, i]·ω_l dt (27: i the column, l the rate's axis)
+_LA_Q = 344  # the strapdown's q_g at the anchor (4)
+_NLA = 55
+STATE_SIZE = 348
 
 
 @njit(cache=True, nogil=True)
@@ -943,6 +1045,11 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     la[4 + j] += r0 * ds
                     la[7 + j] += r1 * ds
                     la[10 + j] += r2 * ds
+                    for qa in range(3):  # the gyro's matrix errors' turn, per entry
+                        wq = (gyr[k, qa] - b[qa]) * ds
+                        la[_LA_SM - _LA_HAVE + 9 * j + 3 * qa] += r0 * wq
+                        la[_LA_SM - _LA_HAVE + 9 * j + 3 * qa + 1] += r1 * wq
+                        la[_LA_SM - _LA_HAVE + 9 * j + 3 * qa + 2] += r2 * wq
                 r0, r1, r2 = _rot(gw, gx, gy, gz, b[0], b[1], b[2])
                 la[13] += r0 * ds
                 la[14] += r1 * ds
@@ -1009,7 +1116,8 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 pose = (ra[0] * la[21] + ra[1] * la[22] + ra[2] * la[23]) / nra
                 if la[0] > 0.0 and la[17] > 0.0 and v1 <= r2 * v0 and v0 <= r2 * v1 \
                         and pose > coef[_LV_POSE]:  # and the same pose (level_pose_deg)
-                    if _anchor_update(la, ax_, ay_, az_, coef, P, x, H, e, w, S, Si,
+                    if _anchor_update(la, ax_, ay_, az_, gw, gx, gy, gz, pose, coef, P, x,
+                                      H, e, w, S, Si,
                                       PHt, K, 6 if coupled else 3):
                         b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, \
                             x[2] + x[5] * th
@@ -1018,7 +1126,11 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 for i in range(3):
                     la[21 + i] = ra[i] / nra
                 la[1], la[2], la[3] = ax_, ay_, az_
+                la[_LA_Q - _LA_HAVE], la[_LA_Q - _LA_HAVE + 1] = gw, gx
+                la[_LA_Q - _LA_HAVE + 2], la[_LA_Q - _LA_HAVE + 3] = gy, gz
                 for i in range(4, 18):
+                    la[i] = 0.0
+                for i in range(_LA_SM - _LA_HAVE, _LA_Q - _LA_HAVE):
                     la[i] = 0.0
             if at_rest:
                 for i in range(3):
@@ -1105,20 +1217,39 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
 
 
 def anchor_reference(anc: dict, g2: np.ndarray, c: QuaternionCoefficients, x: np.ndarray,
-                     P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     P: np.ndarray, q2: np.ndarray | None = None, pose: float = 1.0
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_anchor_update` written with numpy: the state (x, P) after the anchor ``anc``
-    (its gravity "g", the sums "M", "MB", "TH", "T" since) met the new one's gravity ``g2``
-    (as it was when the χ² gate refuses it)."""
+    (its gravity "g", the sums "M", "MB", "TH", "T", "SM" (∫R[:, i]·ω_l dt, [i, l]) since,
+    its strapdown attitude "q" and accelerometer direction "pose") met the new one's gravity
+    ``g2`` at the strapdown attitude ``q2`` (default: the anchor's), the cosine of the pose
+    change ``pose`` (as it was when the χ² gate refuses it)."""
     g1, tt = anc["g"], anc["T"]
     a = np.array([1.0, 0.0, 0.0]) if abs(g2[0]) < 0.6 else np.array([0.0, 1.0, 0.0])
     u1 = np.cross(a, g2)
     u1 = u1 / np.linalg.norm(u1)
     U = np.stack([u1, np.cross(g2, u1)])
+    # the gyro's matrix errors' turn and the accelerometer's direction error turned with the
+    # sensor: their covariance in U, whose principal axes become the basis
+    sm = anc.get("SM", np.zeros((3, 3, 3)))
+    var_e = np.where(np.eye(3, dtype=bool), c.level_gyro_scale_var, c.level_gyro_cross_var)
+    V = np.einsum("rk,ilk->ril", U, sm)  # u_r · ∫R[:, i]·ω_l dt
+    C = np.einsum("ril,sil,il->rs", V, V, var_e)
+    q1 = anc.get("q", np.array([1.0, 0.0, 0.0, 0.0]))
+    D = quat.to_matrix(q2 if q2 is not None else q1).T @ U.T - quat.to_matrix(q1).T @ U.T
+    n1 = anc.get("pose", np.array([0.0, 0.0, 1.0]))
+    Pp = np.eye(3) - np.outer(n1, n1)
+    C = C + c.level_accel_tilt_var_rad2 * (D.T @ Pp @ D + 2.0 * (1.0 - min(pose, 1.0)) * np.eye(2))
+    phi = 0.5 * math.atan2(2.0 * C[0, 1], C[0, 0] - C[1, 1])
+    cp, sp = math.cos(phi), math.sin(phi)
+    U = np.stack([cp * U[0] + sp * U[1], cp * U[1] - sp * U[0]])
+    lam = np.array([C[0, 0] * cp * cp + 2 * C[0, 1] * cp * sp + C[1, 1] * sp * sp,
+                    C[0, 0] * sp * sp - 2 * C[0, 1] * cp * sp + C[1, 1] * cp * cp])
     th = anc["TH"] / tt
     H = U @ anc["M"] / tt
     e = U @ np.cross(g1, g2) / tt - (H @ (x[:3] + x[3:] * th) - U @ anc["MB"] / tt)
     e = np.clip(e, -c.bias_clip_rad_s, c.bias_clip_rad_s)
-    W = np.eye(2) * (2.0 * c.level_tilt_var_rad2 + c.level_arw2 * tt) / tt ** 2
+    W = np.diag(2.0 * c.level_tilt_var_rad2 + c.level_arw2 * tt + np.maximum(lam, 0.0)) / tt ** 2
     H6 = np.hstack([H, th * H])
     S = H6 @ P @ H6.T + W
     if e @ np.linalg.solve(S, e) > c.level_gate2:
@@ -1262,6 +1393,7 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
             else:
                 R_g = quat.to_matrix(q_g)
                 anc["M"] = anc["M"] + R_g * ds
+                anc["SM"] = anc["SM"] + np.einsum("ki,l->ilk", R_g, (gyr[k] - b) * ds)
                 anc["MB"] = anc["MB"] + R_g @ b * ds
                 anc["TH"] += th * ds
                 anc["T"] += ds
@@ -1298,10 +1430,10 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
                 pose = ra / np.linalg.norm(ra)
                 if anc is not None and anc["T"] > 0 and vib <= r2 * anc["vib"] \
                         and anc["vib"] <= r2 * vib and pose @ anc["pose"] > c.level_pose_cos:
-                    x, P = anchor_reference(anc, g2, c, x, P)
+                    x, P = anchor_reference(anc, g2, c, x, P, q_g, float(pose @ anc["pose"]))
                     b = x[:3] + x[3:] * th
                 anc = {"g": g2, "M": np.zeros((3, 3)), "MB": np.zeros(3), "TH": 0.0, "T": 0.0,
-                       "vib": vib, "pose": pose}
+                       "vib": vib, "pose": pose, "SM": np.zeros((3, 3, 3)), "q": q_g.copy()}
             if at_rest:
                 update = np.eye(3), np.maximum(rv, 1e-16) * c.rest_noise_factor_s / dt, rg - b
             elif corr is not None and not disturbed and settle_time >= c.turn_settle_s:
