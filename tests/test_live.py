@@ -452,38 +452,38 @@ def test_guided_capture_live_shows_the_pose_progress_and_records_what_the_simula
 
     out = tmp_path / "guided.mcap"
     p, url = start_cli("capture", "--source", "sim", "--scenario", "multi-position", "--guided",
-                       "multi-position", "--poses", "3", "--samples-per-pose", "200",
+                       "multi-position", "--poses", "4", "--samples-per-pose", "200",
                        "--speed", "10", "--live", "--live-port", "0", "-o", out)
     c = FoxgloveClient(url, expect=TOPICS)
     stdout, _ = finish(p, timeout=180)
     c.wait_closed(5)
     c.close()
-    assert "3 pose(s); all poses recorded" in stdout
+    assert "4 pose(s); all poses recorded" in stdout
     printed = " ".join(stdout.split())  # Rich wraps long lines
     states = [json.loads(m) for m in c.topic(lm.STATE_TOPIC).payloads]
     assert len(states) > 10
-    assert all(st["poses_planned"] == 3 for st in states)
+    assert all(st["poses_planned"] == 4 for st in states)
     for text in {st["instruction"] for st in states} - {""}:
         assert f"▶ {text}" in printed, text
-    assert any(re.match(r"Pose \d/3: turn the sensor", st["instruction"]) for st in states)
+    assert any(re.match(r"Pose \d/4: turn the sensor", st["instruction"]) for st in states)
     recorded = [st["poses_recorded"] for st in states]
     assert recorded == sorted(recorded) and len(set(recorded)) >= 3, recorded
     for st in states:  # the count never lags the instruction that announces it
         m = re.match(r"Pose (\d) recorded", st["instruction"])
         assert m is None or st["poses_recorded"] >= int(m[1]), st
-    assert recorded[-1] == 3 and states[-1]["instruction"] == "All poses recorded."
+    assert recorded[-1] == 4 and states[-1]["instruction"] == "All poses recorded."
     # the session: the poses, and every sample exactly as the simulator streams it
     s = read_session(out)
-    assert [p.label for p in s.poses] == ["pose 1", "pose 2", "pose 3"]
+    assert [p.label for p in s.poses] == ["pose 1", "pose 2", "pose 3", "pose 4"]
     assert all(p.stop_counter - p.start_counter + 1 >= 200 for p in s.poses)
     cfg = s.config
     from imucal.device.capture import sim_guided_poses
 
-    # the simulator follows the guide: its 3 poses, each held 200 samples + 3 s
+    # the simulator follows the guide: its 4 poses, each held 200 samples + 3 s
     sim = simulate(SimSettings(scenario="multi-position", rate_hz=cfg.rate_hz,
                                accel_range_g=cfg.accel_range_g,
                                gyro_range_dps=cfg.gyro_range_dps, dlpf_cfg=cfg.dlpf_cfg,
-                               **sim_guided_poses("multi-position", "multi-position", 3, 200,
+                               **sim_guided_poses("multi-position", "multi-position", 4, 200,
                                                   cfg.rate_hz)))
     blocks, n = [], 0
     for b in sim.blocks():
