@@ -501,7 +501,7 @@ def bias_wander(fit: MultiPositionFit, stats: PoseStats, gravity: float, t_mid: 
     a = (u / np.linalg.norm(u, axis=1, keepdims=True)) @ c
     s1 = (a @ a.T) * np.minimum.outer(t, t)
     r = residuals(p, means, gravity)
-    q2 = _reml_wander(r, j, v, s1, float(np.median(v)), max(float(t.max()), 1e-9))
+    q2 = _reml_wander(r, j, v, s1, float(median(v)), max(float(t.max()), 1e-9))
     add = np.zeros((len(free), len(free)))
     add[np.ix_(free, free)] = q2 * (g_free @ s1 @ g_free.T)
     return add[:9, :9], float(q2)

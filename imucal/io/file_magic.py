@@ -69,10 +69,13 @@ def is_text(b: bytes) -> bool:
 
 def content_kind(path: str | Path) -> str | None:
     """"ulog", "dataflash", "mcap", "text", "compressed" by the file's first bytes; None when
-    they name none of them (empty, unreadable, a damaged header, another binary format)."""
+    they name none of them (empty, unreadable, a damaged header, another binary format, or
+    too short to hold a whole magic that they begin)."""
     b = head(path)
     if not b:
         return None
+    if any(len(b) < len(m) and m.startswith(b) for m in (ULOG_MAGIC, DATAFLASH_MAGIC, MCAP_MAGIC)):
+        return None  # a file cut inside a magic: its suffix decides (and its reader says cut)
     if b.startswith(ULOG_MAGIC):
         return "ulog"
     if b.startswith(DATAFLASH_MAGIC):
