@@ -379,8 +379,8 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     jump = np.abs(np.diff(ds)) > CLOCK_STEP_S
     if jump.any():  # the host's clock set (NTP): the longest stretch it ran on through
         piece = np.r_[0, np.cumsum(jump)]
-        span = np.array([np.ptp(xs[piece == j]) for j in range(int(piece[-1]) + 1)])
-        keep = piece == int(np.argmax(span))
+        spans = np.array([np.ptp(xs[piece == j]) for j in range(int(piece[-1]) + 1)])
+        keep = piece == int(np.argmax(spans))
         if int(keep.sum()) < CLOCK_MIN_BLOCKS:
             return None
         xs, ds = xs[keep], ds[keep]
