@@ -11,7 +11,7 @@ from pathlib import Path
 from imucal.errors import ImucalError
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
-"""PX4 ULog's file magic (imucal.logs.ulog.MAGIC)."""
+"""PX4 ULog's file magic (imucal.logs.ulog.MAGIC is this one)."""
 DATAFLASH_MAGIC = b"\xa3\x95\x80"
 """ArduPilot DataFlash: the log opens with an FMT record (head A3 95, type 0x80)."""
 MCAP_MAGIC = b"\x89MCAP0\r\n"

@@ -21,6 +21,7 @@ import numpy as np
 
 from imucal._numba import njit
 from imucal.errors import ImucalError
+from imucal.io.file_magic import ULOG_MAGIC
 from imucal.logs.common import (
     FRD_FRAME_NOTE,
     LogImu,
@@ -39,7 +40,7 @@ from imucal.logs.common import (
     placeholder_temperature,
 )
 
-MAGIC = b"ULog\x01\x12\x35"
+MAGIC = ULOG_MAGIC
 TOPICS = ["sensor_combined", "sensor_accel", "sensor_gyro", "sensor_accel_fifo",
           "sensor_gyro_fifo", "vehicle_attitude", "sensor_selection"]
 """The topics imucal parses (pyulog skips every other topic's data)."""
