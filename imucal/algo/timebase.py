@@ -367,14 +367,7 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     k = int(min(blocks, n // 8))
     if k < CLOCK_MIN_BLOCKS:
         return None
-    edges = np.linspace(0, n, k + 1).astype(np.int64)
-    xs, ds = np.empty(k), np.empty(k)
-    for j in range(k):
-        a, b = int(edges[j]), int(edges[j + 1])
-        host = (np.asarray(host_time_ns[a:b]).astype(np.int64) - h0) * 1e-9
-        d = host - t[a:b]
-        i = int(np.argmin(d))
-        xs[j], ds[j] = float(t[a + i]), float(d[i])
+    xs, ds = _least_delayed(t, host_time_ns, h0, k)
     baseline = (int(host_time_ns[n - 1]) - h0) * 1e-9
     jump = np.abs(np.diff(ds)) > CLOCK_STEP_S
     if jump.any():  # the host's clock set (NTP): the longest stretch it ran on through
@@ -401,6 +394,23 @@ def device_clock_rate(t_device_s: np.ndarray, host_time_ns: np.ndarray,
     fit_ppm = (time_base_residual_s * math.sqrt(12.0) / (math.sqrt(n) * span) * 1e6
                if time_base_residual_s > 0 and span > 0 else 0.0)
     return DeviceClock(float(err * 1e6), float(math.hypot(hull_ppm, fit_ppm)), float(baseline))
+
+
+def _least_delayed(t: np.ndarray, host_time_ns: np.ndarray, h0: int, k: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Of each of ``k`` equal blocks of samples, the least delayed arrival: its instant ``t``
+    (s) and its delay, host − t (s, the host's stamps ns from ``h0``). Block by block (no
+    temporary the length of the recording); :func:`device_clock_rate` and
+    :func:`host_instants_ns` fit their lines to these."""
+    n = t.size
+    edges = np.linspace(0, n, k + 1).astype(np.int64)
+    xs, ds = np.empty(k), np.empty(k)
+    for j in range(k):
+        a, b = int(edges[j]), int(edges[j + 1])
+        d = (np.asarray(host_time_ns[a:b]).astype(np.int64) - h0) * 1e-9 - t[a:b]
+        i = int(np.argmin(d))
+        xs[j], ds[j] = float(t[a + i]), float(d[i])
+    return xs, ds
 
 
 def _lower_hull_slope(x: np.ndarray, y: np.ndarray) -> float | None:
@@ -891,12 +901,7 @@ def host_instants_ns(t_s: np.ndarray, host_time_ns: np.ndarray,
     h0 = int(host[0])
     d = (host - h0) * 1e-9 - t
     k = int(max(1, min(blocks, n // 8)))
-    edges = np.linspace(0, n, k + 1).astype(np.int64)
-    xs, ds = np.empty(k), np.empty(k)
-    for j in range(k):
-        a, b = int(edges[j]), int(edges[j + 1])
-        i = a + int(np.argmin(d[a:b]))
-        xs[j], ds[j] = t[i], d[i]
+    xs, ds = _least_delayed(t, host, h0, k)
     slope = _lower_hull_slope(xs, ds) if k >= 2 else None
     if slope is None or not 1.0 + slope > 0:
         slope = 0.0
