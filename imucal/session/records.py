@@ -318,7 +318,6 @@ def decompress_into(data, compression: str, size: int, out):
     decode to exactly ``size`` bytes (the block checksums are left to the chunk's CRC)."""
     import numpy as np
 
-    global _LZ4_DECODE
     if compression == "":
         if len(data) != size:
             raise ValueError("chunk is shorter than it declares")
@@ -331,8 +330,7 @@ def decompress_into(data, compression: str, size: int, out):
         if len(whole) != size:
             raise ValueError("chunk is shorter than it declares")
         return np.frombuffer(whole, np.uint8)
-    if _LZ4_DECODE is None:
-        _LZ4_DECODE = _lz4_block_decoder() or False
+    decode = lz4_block_decoder()
     pos, flg = layout
     src = np.frombuffer(data, np.uint8)
     base, dst = src.ctypes.data, out.ctypes.data
@@ -355,8 +353,8 @@ def decompress_into(data, compression: str, size: int, out):
                 raise ValueError("LZ4 frame decodes to more than the chunk declares")
             out[o : o + n] = src[pos : pos + n]
             got = n
-        elif _LZ4_DECODE:
-            got = _LZ4_DECODE(base + pos, dst + o, n, room)  # type: ignore[operator]
+        elif decode is not None:
+            got = decode(base + pos, dst + o, n, room)
         else:
             import lz4.block
 
