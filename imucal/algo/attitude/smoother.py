@@ -50,6 +50,59 @@ simulated flight seed 0 0.97 → 1.00 of offline VQF); the weight chosen per 20 
 VQF's scheme with another bias, and the trials it loses by the bias (01, 02, 21, 09) lose by
 0.0001–0.0005°: any bias within the rests' 0.1–0.3 mrad/s moves them by that much either
 way.
+
+Tried next, not kept (issue 13; raw RMSE at w = 0 unless said, offline VQF 01 0.37128°,
+02 0.31187°, 06 0.75191°, 09 0.83951°, 21 0.95205°):
+
+  * any weight on the rotated accelerometer's samples in the low-pass. Each was worse on
+    every trial:
+      - unit directions (weight 1/|a|): 06 0.917°, 15 5.49°, 21 7.65°;
+      - weight |a|: 15 3.22°;
+      - an RTS of the same model (it gives the two-way Butterworth to 4 decimals when its
+        variance is constant) with a measurement variance from the specific force's
+        disturbance: 3·(|a| − g)² averaged over a two-sided 0.3–3 s window, over
+        σ_n² = (0.02–0.1 rad)², normalised to the record's harmonic mean. 10 0.28–1.15°,
+        21 1.39–14.7°;
+      - gating where |a| − g exceeds 1–4 m/s² within ±0.25 s, interpolated across as the
+        turns are: 0.39–50.5°, and at 4 m/s² trial 02 unchanged (nothing gated).
+    Frame I is inertial up to its drift, so the unweighted integral of the specific force in
+    it is g·T + Δv: the linear acceleration cancels as a bounded velocity only in the plain
+    low-pass, and a weight breaks that;
+  * the corner chosen per record:
+      - by blend_weight's error model, E(τ) = ∫F²S_x − 2F·S_v + S_v: the choice runs to the
+        grid's ends (1 or 10 s) on 7/10 trials;
+      - by maximum likelihood of the integrated random walk in white noise: 0.5 or 10 s on
+        every trial, because the linear acceleration is not white.
+    The truth's best τ is 1.5–2 s (01, 02, 06), 3 s (09), 3.5 s (21, 24, 26, 32) and
+    ≥ 5 s (10, 15);
+  * the drift smoother's rate random walk by maximum likelihood, over 0.25–4× the sensor
+    model's: it picks ×1 on 5/10, ×0.5 or ×2 on the rest. The RMSE wants ×0.25 on 01, 02
+    and 21 and ×4 on 24, 26 and 32, so 01, 02, 09 and 21 still lose. More drift-smoother
+    iterations (3 or 4) or more EM steps (6): 5/10;
+  * blend_weight's spectra:
+      - of the raw vector over its mean norm: both estimates filter it that way
+        (bench_smoother_blend's D raw = D meas; D unit is up to 16× more). w = 0 on 06 and
+        09, but also on 15 (0.5100 → 0.5608): 4/10;
+      - with the linear acceleration's spectrum measured from |a| − g (×2, isotropic) and
+        S_v = S_x − S_n: w comes out 0 or 1, 3–5/10;
+  * a two-sample coning correction in the strapdown (α_k + α_{k−1} × α_k/12): every trial
+    moves by ≤ 0.0008°. 21 (0.9514°) and 06 (0.75188°) win; 01 (0.37154°) and 09
+    (0.83965°) lose;
+  * the gyro's scale and cross-axis errors, with a lever arm, fitted by band-limited
+    (0.05–2 Hz) least squares in frame I with ridge priors of 0.01 and 0.1 m. Gains on 01
+    (0.333°) and 02 (0.304°); 06–32 worse, up to 4.5°: the linear acceleration of a
+    hand-held rotation correlates with the rotation. Even S taken from the optical rate
+    itself (an oracle) gains on 01, 09, 24 and 26 (26: 0.452°) and loses on 02, 06, 10, 15,
+    21 and 32;
+  * the accelerometer shifted ±0.5 or ±1 sample against the gyro: the best shift ranges
+    from −1 to +1 across trials. This is a timing effect, left alone.
+
+What is left is about what the data can resolve. A block bootstrap over 10 s segments gives
+these smoother-minus-offline-VQF differences:
+
+  * inside a 95 % interval that includes zero: 01 (+0.0002°), 09 (+0.0009°; at w = 0,
+    +0.0001°) and 21 (+0.0001°);
+  * outside it: 02 (+0.0005°, interval 0.0001–0.0010°) and 06 (+0.0011°, from the blend).
 """
 
 from __future__ import annotations
