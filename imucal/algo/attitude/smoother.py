@@ -73,8 +73,8 @@ Tried next, not kept (issue 13; raw RMSE at w = 0 unless said, offline VQF 01 0.
         grid's ends (1 or 10 s) on 7/10 trials;
       - by maximum likelihood of the integrated random walk in white noise: 0.5 or 10 s on
         every trial, because the linear acceleration is not white.
-    The truth's best τ is 1.5–2 s (01, 02, 06), 3 s (09), 3.5 s (21, 24, 26, 32) and
-    ≥ 5 s (10, 15);
+    The truth's best τ on a 1.5–6 s grid: ≤ 1.5 s (01, 02), 2 s (06), 3 s (09),
+    3.5–4 s (15, 21, 24, 26, 32) and ≥ 6 s (10);
   * the drift smoother's rate random walk by maximum likelihood, over 0.25–4× the sensor
     model's: it picks ×1 on 5/10, ×0.5 or ×2 on the rest. The RMSE wants ×0.25 on 01, 02
     and 21 and ×4 on 24, 26 and 32, so 01, 02, 09 and 21 still lose. More drift-smoother
@@ -84,7 +84,7 @@ Tried next, not kept (issue 13; raw RMSE at w = 0 unless said, offline VQF 01 0.
         (bench_smoother_blend's D raw = D meas; D unit is up to 16× more). w = 0 on 06 and
         09, but also on 15 (0.5100 → 0.5608): 4/10;
       - with the linear acceleration's spectrum measured from |a| − g (×2, isotropic) and
-        S_v = S_x − S_n: w comes out 0 or 1, 3–5/10;
+        S_v = S_x − S_n: w mostly comes out 0 or 1, 3–5/10;
   * a two-sample coning correction in the strapdown (α_k + α_{k−1} × α_k/12): every trial
     moves by ≤ 0.0008°. 21 (0.9514°) and 06 (0.75188°) win; 01 (0.37154°) and 09
     (0.83965°) lose;
