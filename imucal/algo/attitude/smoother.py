@@ -94,6 +94,10 @@ Tried next, not kept (issue 13; raw RMSE at w = 0 unless said, offline VQF 01 0.
     hand-held rotation correlates with the rotation. Even S taken from the optical rate
     itself (an oracle) gains on 01, 09, 24 and 26 (26: 0.452°) and loses on 02, 06, 10, 15,
     21 and 32;
+  * the zero-phase estimate smoothed again in the frame of its own attitude (an "iterated"
+    pass, 2 or 3 times). This is not a re-linearisation: it makes the filter
+    1 − (1 − F)^k, a higher corner. 01 (0.3646°, 0.3598°), 02 (0.3066°, 0.3027°) and 06
+    (0.7510°, 0.7507°) win; 09, 10, 15, 21 (0.978°, 0.994°), 24, 26 and 32 lose;
   * the accelerometer shifted ±0.5 or ±1 sample against the gyro: the best shift ranges
     from −1 to +1 across trials. This is a timing effect, left alone.
 
