@@ -70,7 +70,9 @@ Tried next, not kept (issue 13; raw RMSE at w = 0 unless said, offline VQF 01 0.
     low-pass, and a weight breaks that;
   * the corner chosen per record:
       - by blend_weight's error model, E(τ) = ∫F²S_x − 2F·S_v + S_v: the choice runs to the
-        grid's ends (1 or 10 s) on 7/10 trials;
+        grid's ends (1 or 10 s) on 7/10 trials; with S_n measured from |a| − g (×2,
+        isotropic) and S_v = S_x − S_n instead, at the ends on 8/10 (01 and 02 at
+        3.4–3.8 s, where ≤ 1.5 s is best);
       - by maximum likelihood of the integrated random walk in white noise: 0.5 or 10 s on
         every trial, because the linear acceleration is not white.
     The truth's best τ on a 1.5–6 s grid: ≤ 1.5 s (01, 02), 2 s (06), 3 s (09),
