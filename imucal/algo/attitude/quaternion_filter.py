@@ -165,11 +165,6 @@ class QuaternionFilterSettings:
     bias_vertical_forgetting: float = 1e-4
     """Weight of the pseudo-measurement pulling the unobservable (world-vertical) part of the
     bias to zero, relative to a motion measurement."""
-    z_hold_prior: float = 0.0
-    """Prior probability (0 … 1; 0: off) that the bias along the sensor's z axis has not moved
-    since the last rest (the held hypothesis H0, against the filter's own drift model H1):
-    the bias used and reported is the two hypotheses' average by their posterior weights
-    (Bayesian model averaging; :func:`_held_z`)."""
     bias_tempco_dps_per_c: float = 0.16
     """Bound of the bias's temperature coefficient (the datasheet's: ZRO ±20 deg/s over
     −40…85 °C), deg/s/°C: with a temperature the bias is b + c·(T − T₀), c a Kalman state per
@@ -353,8 +348,7 @@ _TURN_H = 31
 _LV_ACC, _LV_NORM, _LV_MIN, _LV_SIG2, _LV_MAX, _LV_GATE2, _LV_ARW2, _LV_VIBR = range(32, 40)
 _LV_POSE = 40
 _LV_SCALE2, _LV_CROSS2, _LV_ACC_TILT2 = 41, 42, 43
-_HOLD = 44
-_N_COEF = 45
+_N_COEF = 44
 
 
 @dataclass(frozen=True)
@@ -416,8 +410,6 @@ class QuaternionCoefficients:
     """Variance of each of its cross-axis errors (the off-diagonal entries)."""
     level_accel_tilt_var_rad2: float = 0.0
     """Variance of the accelerometer's direction error per axis ⊥ gravity, rad²."""
-    z_hold_prior: float = 0.0
-    """The held hypothesis' prior probability (z_hold_prior)."""
 
     @classmethod
     def from_settings(cls, s: QuaternionFilterSettings, t: np.ndarray,
@@ -458,8 +450,7 @@ class QuaternionCoefficients:
             level_pose_cos=math.cos(math.radians(s.level_pose_deg)),
             level_gyro_scale_var=s.level_gyro_scale_sigma ** 2,
             level_gyro_cross_var=s.level_gyro_cross_axis_sigma ** 2,
-            level_accel_tilt_var_rad2=s.level_accel_tilt_sigma_rad ** 2,
-            z_hold_prior=min(max(s.z_hold_prior, 0.0), 1.0))
+            level_accel_tilt_var_rad2=s.level_accel_tilt_sigma_rad ** 2)
 
     def as_array(self) -> np.ndarray:
         a = np.zeros(_N_COEF)
@@ -488,7 +479,6 @@ class QuaternionCoefficients:
         a[_LV_POSE] = self.level_pose_cos
         a[_LV_SCALE2], a[_LV_CROSS2] = self.level_gyro_scale_var, self.level_gyro_cross_var
         a[_LV_ACC_TILT2] = self.level_accel_tilt_var_rad2
-        a[_HOLD] = self.z_hold_prior
         return a
 
 
@@ -702,73 +692,6 @@ def _anchor_update(la, gx, gy, gz, qw, qx, qy, qz, pose, coef, P, x, H, e, w, S,
     return True
 
 
-@njit(cache=True, nogil=True)
-def _clone_set(x, P, th, cl):
-    """The clone ``cl`` (_NCL) ← the z bias now, x_z + c_z·th, with its variance and its
-    covariance with the state x (a rest: the held hypothesis' reference from here)."""
-    for i in range(6):
-        cl[2 + i] = P[i, 2] + th * P[i, 5]
-    cl[0] = x[2] + th * x[5]
-    cl[1] = cl[4] + th * cl[7]
-    cl[8] = th
-    cl[9] = P[5, 5]
-    cl[10] = 0.0
-
-
-@njit(cache=True, nogil=True)
-def _clone_update(cl, H, th, e, Si, K, ns):
-    """The clone's part of the Kalman update :func:`_kalman_update` has just made of x
-    (before it: the clone's covariance with x, c; K its gain, Si the innovation's inverse
-    covariance): with h = H6·c, the clone moves by hᵀ·Si·e, its variance by −hᵀ·Si·h, and
-    c ← c − K·h (K's rows for the temperature coefficients are 0 unless ``ns`` is 6)."""
-    h0 = H[0, 0] * (cl[2] + th * cl[5]) + H[0, 1] * (cl[3] + th * cl[6]) \
-        + H[0, 2] * (cl[4] + th * cl[7])
-    h1 = H[1, 0] * (cl[2] + th * cl[5]) + H[1, 1] * (cl[3] + th * cl[6]) \
-        + H[1, 2] * (cl[4] + th * cl[7])
-    h2 = H[2, 0] * (cl[2] + th * cl[5]) + H[2, 1] * (cl[3] + th * cl[6]) \
-        + H[2, 2] * (cl[4] + th * cl[7])
-    k0 = h0 * Si[0, 0] + h1 * Si[1, 0] + h2 * Si[2, 0]
-    k1 = h0 * Si[0, 1] + h1 * Si[1, 1] + h2 * Si[2, 1]
-    k2 = h0 * Si[0, 2] + h1 * Si[1, 2] + h2 * Si[2, 2]
-    cl[0] += k0 * e[0] + k1 * e[1] + k2 * e[2]
-    cl[1] -= k0 * h0 + k1 * h1 + k2 * h2
-    for i in range(ns):
-        cl[2 + i] -= K[i, 0] * h0 + K[i, 1] * h1 + K[i, 2] * h2
-
-
-@njit(cache=True, nogil=True)
-def _held_z(x, P, cl, th, prior, db):
-    """The held hypothesis H0 (the z bias has not moved since the clone ``cl``, the last
-    rest) against the filter's own H1: the drift d = x_z + c_z·th − clone, its posterior
-    (mean d̂, variance V, from x, P and the clone's covariances) and its prior variance under
-    H1 (the drift variance added since the rest, and c_z's variance there × (th − th₀)²),
-    the Bayes factor of H0 by the Savage–Dickey ratio N(0; d̂, V)/N(0; 0, V_prior), and
-    H0's bias: H1's conditioned on d = 0. Returns H0's posterior probability (``prior``
-    its prior); ``db`` (6) ← the bias's shift from H1 to H0 (3; subtracted) and the variance
-    that conditioning takes off each axis (3)."""
-    for i in range(6):
-        db[i] = 0.0
-    g = np.empty(6)
-    for i in range(6):  # Cov(x, d)
-        g[i] = P[i, 2] + th * P[i, 5] - cl[2 + i]
-    v = g[2] + th * g[5] - (cl[4] + th * cl[7]) + cl[1]
-    dth = th - cl[8]
-    vp = cl[10] + dth * dth * cl[9]
-    if not v > 1e-30 or not vp > 1e-30:
-        return prior
-    vp = v if v > vp else vp
-    dh = x[2] + th * x[5] - cl[0]
-    lbf = -0.5 * dh * dh / v + 0.5 * math.log(vp / v)
-    lbf = 700.0 if lbf > 700.0 else lbf
-    bf = math.exp(lbf)
-    mu = prior * bf / (prior * bf + 1.0 - prior)
-    for j in range(3):
-        gj = g[j] + th * g[3 + j]
-        db[j] = gj * dh / v
-        db[3 + j] = gj * gj / v
-    return mu
-
-
 N_LP = 14
 """Low-pass channels of the filter: the accelerometer in frame I (3), R (9) and R·b (2)."""
 # the state, one array, so that the loop can run over a whole recording (run_quaternion_filter)
@@ -798,12 +721,7 @@ _LA_VIB, _LA_VIB0, _LA_POSE = 312, 313, 314
 _LA_SM = 317  # since the anchor ∫R[:, i]·ω_l dt (27: i the column, l the rate's axis)
 _LA_Q = 344  # the strapdown's q_g at the anchor (4)
 _NLA = 55
-# the z bias at the last rest, a clone state of the Kalman filter (z_hold_prior): its value,
-# variance, covariance with x (6), θ there, c_z's variance there, the drift variance added
-# since; then its snapshot at a turn's start and its two lookbacks (as x's)
-_CL, _CL_SN, _CL_LBA, _CL_LBB = 348, 359, 370, 381
-_NCL = 11
-STATE_SIZE = 392
+STATE_SIZE = 348
 
 
 @njit(cache=True, nogil=True)
@@ -888,32 +806,11 @@ def _init_state(gyr0, acc0, coef, q0, b0, p0, aligned, state):
         state[_LBA + i] = state[_BS + i]
         state[_LBB + i] = state[_BS + i]
     state[_SETTLE_T] = np.inf if aligned else 0.0
-    for o in (_CL, _CL_SN, _CL_LBA, _CL_LBB):  # the clone: the start's z bias
-        state[o] = b0[2]
-        state[o + 1] = p0[2]
-        state[o + 4] = p0[2]
-        state[o + 9] = coef[_PC]
     tw, tz = _twist(q0[0], q0[3])
     state[_TW], state[_TW + 1] = tw, tz
     for i in range(3):  # the largest deviation the rest detector accepts, until measured
         state[_RV + i] = coef[_REST_GYR] ** 2 / 3.0
 
-
-
-@njit(cache=True, nogil=True)
-def _used_bias(x, P, cl, th, hold, prior, bm, b, db):
-    """bm ← the filter's own bias x_b + x_c·th; b ← the one used: bm, or with ``hold`` the
-    model average bm − μ₀·db (:func:`_held_z`, which fills db). Returns μ₀ (0 without)."""
-    for i in range(3):
-        bm[i] = x[i] + x[3 + i] * th
-    if not hold:
-        for i in range(3):
-            b[i] = bm[i]
-        return 0.0
-    mu = _held_z(x, P, cl, th, prior, db)
-    for i in range(3):
-        b[i] = bm[i] - mu * db[i]
-    return mu
 
 
 @njit(cache=True, nogil=True)
@@ -1000,19 +897,6 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
     la = np.empty(_NLA)
     for i in range(_NLA):
         la[i] = state[_LA_HAVE + i]
-    hold = coef[_HOLD] > 0.0 and estimate  # the held hypothesis (z_hold_prior)
-    cl = np.empty(_NCL)  # the clone, its snapshot and lookbacks
-    cls = np.empty(_NCL)
-    cla = np.empty(_NCL)
-    clb = np.empty(_NCL)
-    for i in range(_NCL):
-        cl[i] = state[_CL + i]
-        cls[i] = state[_CL_SN + i]
-        cla[i] = state[_CL_LBA + i]
-        clb[i] = state[_CL_LBB + i]
-    db = np.zeros(6)
-    bm = np.empty(3)  # the filter's own (H1) bias; b: the one used (their average)
-    mu = 0.0
 
     lookback = 2.0 * coef[_DIST_TAU]
     xin = np.empty(m)
@@ -1035,9 +919,8 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
             coupled = True
         if use_fixed:
             b[0], b[1], b[2] = fixed_bias[k, 0], fixed_bias[k, 1], fixed_bias[k, 2]
-            bm[0], bm[1], bm[2] = b[0], b[1], b[2]
         else:
-            mu = _used_bias(x, P, cl, th, hold, coef[_HOLD], bm, b, db)
+            b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, x[2] + x[5] * th
         # --- rest detection
         al = dt / (coef[_REST_TAU] + dt) if coef[_REST_TAU] > 0 else 1.0
         als = dt / (coef[_REST_SHORT] + dt) if coef[_REST_SHORT] > 0 else 1.0
@@ -1079,7 +962,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
             g_ref = math.sqrt(ra[0] * ra[0] + ra[1] * ra[1] + ra[2] * ra[2])
         if steady and estimate:  # χ² gate: the rest rate must be the bias, not a slow turn
             _bias_cov(P, th, Pb)
-            d2 = _gate_d2(Pb, coef[_GATE_VAR], rg, bm, S, Si)
+            d2 = _gate_d2(Pb, coef[_GATE_VAR], rg, b, S, Si)
             steady = d2 < coef[_GATE2]
         rest_time = rest_time + dt if steady else 0.0
         at_rest = rest_time >= coef[_REST_MIN]
@@ -1111,8 +994,6 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     snapb[i] = lba[i]
                     for j in range(6):
                         snapp[6 * i + j] = lba[6 + 6 * i + j]
-                for i in range(_NCL):
-                    cls[i] = cla[i]
         elif dist_time == 0.0:  # no turn pending: the lookbacks move on
             if lb_clk >= lookback:
                 for i in range(42):
@@ -1121,9 +1002,6 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     lbb[i] = x[i]
                     for j in range(6):
                         lbb[6 + 6 * i + j] = P[i, j]
-                for i in range(_NCL):
-                    cla[i] = clb[i]
-                    clb[i] = cl[i]
                 lb_clk = 0.0
             lb_clk += dt
         was = coef[_DIST_MIN] <= dist_time <= coef[_DIST_MIN] + coef[_DIST_MAX]
@@ -1144,9 +1022,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     x[i] = snapb[i]
                     for j in range(6):
                         P[i, j] = snapp[6 * i + j]
-                for i in range(_NCL):
-                    cl[i] = cls[i]
-                mu = _used_bias(x, P, cl, th, hold, coef[_HOLD], bm, b, db)
+                b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, x[2] + x[5] * th
 
         if was and not disturbed:
             settle_time = 0.0
@@ -1230,8 +1106,6 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
             for i in range(3):  # the bias drifts; its temperature coefficient does not
                 if P[i, i] < coef[_P0]:
                     P[i, i] += coef[_V] * dt
-                    if i == 2:
-                        cl[10] += coef[_V] * dt
             update = False
             if anchor:  # a tilt anchor: against the last one, then the new one
                 ax_, ay_, az_ = _rot(gw, gx, gy, gz, ra[0], ra[1], ra[2])
@@ -1245,10 +1119,8 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                     if _anchor_update(la, ax_, ay_, az_, gw, gx, gy, gz, pose, coef, P, x,
                                       H, e, w, S, Si,
                                       PHt, K, 6 if coupled else 3):
-                        if hold:
-                            _clone_update(cl, H, la[16] / la[17], e, Si, K,
-                                          6 if coupled else 3)
-                        mu = _used_bias(x, P, cl, th, hold, coef[_HOLD], bm, b, db)
+                        b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, \
+                            x[2] + x[5] * th
                 la[0] = 1.0
                 la[20] = la[19]
                 for i in range(3):
@@ -1264,7 +1136,7 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 for i in range(3):
                     for j in range(3):
                         H[i, j] = 1.0 if i == j else 0.0
-                    e[i] = rg[i] - bm[i]
+                    e[i] = rg[i] - b[i]
                     # the gyro's noise density measured there over dt (1e-16: never zero)
                     w[i] = (1e-16 if 1e-16 > rv[i] else rv[i]) * coef[_REST_CORR] / dt
                 update = True
@@ -1272,9 +1144,9 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 for i in range(3):
                     for j in range(3):
                         H[i, j] = y[3 + 3 * i + j]
-                hb0 = H[0, 0] * bm[0] + H[0, 1] * bm[1] + H[0, 2] * bm[2]
-                hb1 = H[1, 0] * bm[0] + H[1, 1] * bm[1] + H[1, 2] * bm[2]
-                hb2 = H[2, 0] * bm[0] + H[2, 1] * bm[1] + H[2, 2] * bm[2]
+                hb0 = H[0, 0] * b[0] + H[0, 1] * b[1] + H[0, 2] * b[2]
+                hb1 = H[1, 0] * b[0] + H[1, 1] * b[1] + H[1, 2] * b[2]
+                hb2 = H[2, 0] * b[0] + H[2, 1] * b[1] + H[2, 2] * b[2]
                 e[0] = -c0 / dt + y[12] - hb0
                 e[1] = -c1 / dt + y[13] - hb1
                 e[2] = -hb2
@@ -1286,26 +1158,18 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
                 update = True
             if update:  # K = P·H6ᵀ·(H6·P·H6ᵀ + W)⁻¹, x += K·e, P −= K·H6·P
                 _kalman_update(P, H, th, e, w, x, S, Si, PHt, K, 6 if coupled else 3)
-                if hold:
-                    _clone_update(cl, H, th, e, Si, K, 6 if coupled else 3)
-                    if at_rest:  # the held hypothesis' reference: this rest
-                        _clone_set(x, P, th, cl)
-                mu = _used_bias(x, P, cl, th, hold, coef[_HOLD], bm, b, db)
+                b[0], b[1], b[2] = x[0] + x[3] * th, x[1] + x[4] * th, x[2] + x[5] * th
         ow, ox, oy, oz = _mul(cw, cx, cy, cz, gw, gx, gy, gz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = ow, ox, oy, oz
         if estimate and 0.0 < dist_time < coef[_DIST_MIN]:  # a turn pending: as before it
-            mus = _held_z(snapb, snapp.reshape((6, 6)), cls, th, coef[_HOLD], db) \
-                if hold else 0.0
             for i in range(3):
-                out_b[k, i] = snapb[i] + snapb[3 + i] * th - mus * db[i]
+                out_b[k, i] = snapb[i] + snapb[3 + i] * th
                 out_p[k, i] = snapp[7 * i] + 2.0 * th * snapp[6 * i + 3 + i] \
-                    + th * th * snapp[7 * (3 + i)] \
-                    - mus * db[3 + i] + mus * (1.0 - mus) * db[i] * db[i]
+                    + th * th * snapp[7 * (3 + i)]
         elif estimate:  # from P after this sample's prediction (Pb may be from before it)
             for i in range(3):
                 out_b[k, i] = b[i]
-                out_p[k, i] = P[i, i] + 2.0 * th * P[i, 3 + i] + th * th * P[3 + i, 3 + i] \
-                    - mu * db[3 + i] + mu * (1.0 - mu) * db[i] * db[i]
+                out_p[k, i] = P[i, i] + 2.0 * th * P[i, 3 + i] + th * th * P[3 + i, 3 + i]
         else:
             for i in range(3):
                 out_b[k, i] = b[i]
@@ -1348,11 +1212,6 @@ def _run(gyr, acc, t, theta, fixed_bias, use_fixed, coef, dt0, state, out_q, out
         state[_QCS + i] = qcs[i]
     for i in range(_NLA):
         state[_LA_HAVE + i] = la[i]
-    for i in range(_NCL):
-        state[_CL + i] = cl[i]
-        state[_CL_SN + i] = cls[i]
-        state[_CL_LBA + i] = cla[i]
-        state[_CL_LBB + i] = clb[i]
     if n > 0:
         state[_TPREV] = t[n - 1]
 
