@@ -790,7 +790,9 @@ board nobody calibrated is anywhere within it."""
 def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]
                    ) -> QuaternionFilterSettings:
     """``qs`` with the tilt anchors' gyro matrix and accelerometer direction errors narrowed
-    to a calibration's residual when one was applied (finding T9-12), and the bound of the
+    to a calibration's residual when one was applied (finding T9-12) — the gyro's from the
+    calibration's own matrix 1σ when it gives one (``data.gyro_matrix_sigma``), else the
+    fixed ``level_gyro_scale_calibrated_sigma`` — and the bound of the
     bias's temperature coefficient narrowed to what a
     temperature model leaves (``bias_tempco_tempcal_dps_per_c``) when the calibration's model
     corrected every sample within its valid range (docs/temperature-calibration.md); as given
@@ -798,7 +800,7 @@ def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]
     from imucal.io.calibration_file import CALIBRATION_APPLIED, TEMPERATURE_MODEL_APPLIED
 
     if CALIBRATION_APPLIED in data.notes:  # the tilt anchors' sensor errors: what is left
-        qs = calibrated_anchors(qs)
+        qs = calibrated_anchors(qs, data.gyro_matrix_sigma)
     if TEMPERATURE_MODEL_APPLIED not in data.notes or data.temp is None:
         return qs
     notes.append(f"temperature model applied: the gyro's remaining temperature coefficient "

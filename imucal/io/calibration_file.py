@@ -138,6 +138,9 @@ class Calibration:
     temperature: TemperatureCorrection | None = None
     reference_temperature_c: float | None = None
     """The temperature the static part was made at (the temperature model's T_ref)."""
+    gyro_matrix_sigma: np.ndarray | None = None
+    """The 1σ of each gyro matrix entry (3×3; the file's ``gyro.matrix_sigma``), None when
+    the file gives none (a bias-only gyro fit) or when it is not finite and non-negative."""
 
     def apply_accel(self, a: np.ndarray, temp_c: np.ndarray | None = None) -> np.ndarray:
         if self.temperature is not None and temp_c is not None:
@@ -400,6 +403,21 @@ def check_plausible(cal: Calibration, where: str) -> None:
                               "aligns them")
 
 
+def _matrix_sigma(v: Any) -> np.ndarray | None:
+    """A file's ``gyro.matrix_sigma`` as a 3×3 array, or None when it is absent or not 3×3
+    finite non-negative numbers (a statistic, not the model: the calibration stays usable,
+    and its uses fall back to a fixed residual)."""
+    if v is None:
+        return None
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)) or np.any(a < 0):
+        return None
+    return a
+
+
 def from_json(d: Any, where: str = "calibration") -> Calibration:
     """The calibration in a calibration file object, validated (``where`` names it in errors)."""
     _check_format(d, where)
@@ -418,6 +436,7 @@ def from_json(d: Any, where: str = "calibration") -> Calibration:
         gravity=gravity,
         temperature=_temperature_model(d, where, reference_temperature(d)),
         reference_temperature_c=reference_temperature(d),
+        gyro_matrix_sigma=_matrix_sigma(d["gyro"].get("matrix_sigma")),
     )
     check_plausible(cal, where)  # before the determinant: a 1e200 matrix overflows it
     for name, m in (("accel", cal.accel_matrix), ("gyro", cal.gyro_matrix)):
@@ -550,5 +569,8 @@ def apply_calibration(data: ImuData, cal: Calibration) -> ImuData:
         notes.append(w if w else TEMPERATURE_MODEL_APPLIED)
     if temp is not None and cal.temperature is not None and not np.all(np.isfinite(temp)):
         temp = np.where(np.isfinite(temp), temp, cal.temperature.reference_temperature_c)
+    sigma = cal.gyro_matrix_sigma
+    if sigma is None and cal.details is not None and cal.details.gyro_matrix_sigma is not None:
+        sigma = np.asarray(cal.details.gyro_matrix_sigma, float).reshape(3, 3)
     return replace(data, accel=cal.apply_accel(data.accel, temp),
-                   gyro=cal.apply_gyro(data.gyro, temp), notes=notes)
+                   gyro=cal.apply_gyro(data.gyro, temp), notes=notes, gyro_matrix_sigma=sigma)

@@ -101,6 +101,12 @@ class ImuData:
     """The samples (indices) at which the device restarted mid-recording (a session's
     ``restarts``): each begins a segment, after a gap in ``t`` timed by the host's clock, and
     counts no dropped sample (docs/session-format.md, "A device that restarts")."""
+    gyro_matrix_sigma: np.ndarray | None = None
+    """The 1σ of each entry of the gyro matrix of the calibration applied to these samples
+    (3×3, the calibration file's ``gyro.matrix_sigma``; zeros for a calibration with the
+    simulator's true errors); None when none was applied or it gives none (a bias-only
+    fit): what the quaternion filter's tilt anchors take for the gyro's remaining scale and
+    cross-axis errors (analysis/fuse.py ``_after_tempcal``)."""
 
     @property
     def shown(self) -> str:

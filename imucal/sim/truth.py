@@ -21,7 +21,8 @@ def calibrated_with_truth(path: str | Path, offset_dps: float = 0.3
     """The session at ``path`` calibrated with its true errors but the gyro bias left
     ``offset_dps`` (deg/s) off on every axis (a realistic residual), and the residual bias'
     truth over time (N×3, rad/s, sensor frame): the drawn temperature coefficient at the
-    sensor's temperature (5 s mean) minus the offset, through the gyro matrix."""
+    sensor's temperature (5 s mean) minus the offset, through the gyro matrix. The gyro
+    matrix is the true one, so the data say its 1σ is zero (``ImuData.gyro_matrix_sigma``)."""
     from scipy.ndimage import uniform_filter1d
 
     from imucal.io.calibration_file import Calibration, apply_calibration
@@ -35,7 +36,8 @@ def calibrated_with_truth(path: str | Path, offset_dps: float = 0.3
     m = np.array(tp["gyro_calibration"]["matrix"])
     d = apply_calibration(d0, Calibration(
         np.array(tp["accel_bias"]), np.array(tp["accel_calibration"]["matrix"]),
-        np.array(tp["gyro_bias"]) + off, m, 9.81))
+        np.array(tp["gyro_bias"]) + off, m, 9.81,
+        gyro_matrix_sigma=np.zeros((3, 3))))  # the true matrix: exact
     temp = uniform_filter1d(d0.temp, max(1, int(5 * d0.rate_hz)), mode="nearest")
     truth = (np.array(tp["gyro_tempco"])[None] * (temp - tp["temp_ref_c"])[:, None] - off) @ m.T
     return d, truth

@@ -326,14 +326,22 @@ VQF's 0.23, 0.32, 0.32°: on 2 and 3 the gyro's rate random walk cancelled the w
 trend, which six axes do not see in level flight (bench_attitude.py prints the drift per
 case)."""
 
-def calibrated_anchors(s: QuaternionFilterSettings) -> QuaternionFilterSettings:
+def calibrated_anchors(s: QuaternionFilterSettings,
+                       gyro_matrix_sigma: np.ndarray | None = None) -> QuaternionFilterSettings:
     """``s`` with the tilt anchors' sensor errors (the accelerometer's direction, the gyro's
-    scale and cross-axis) at what a calibration leaves (its ``…_calibrated_…`` settings)."""
+    scale and cross-axis) at what a calibration leaves (its ``…_calibrated_…`` settings);
+    the gyro's from the calibration's own matrix 1σ when it gives one (``gyro_matrix_sigma``,
+    3×3: the RMS of its diagonal for the scale errors, of the rest for the cross-axis)."""
     from dataclasses import replace
 
+    scale = cross = s.level_gyro_scale_calibrated_sigma
+    if gyro_matrix_sigma is not None:
+        sg = np.asarray(gyro_matrix_sigma, float).reshape(3, 3)
+        off = ~np.eye(3, dtype=bool)
+        scale = float(np.sqrt(np.mean(np.diag(sg) ** 2)))
+        cross = float(np.sqrt(np.mean(sg[off] ** 2)))
     return replace(s, level_accel_tilt_sigma_rad=s.level_accel_tilt_calibrated_sigma_rad,
-                   level_gyro_scale_sigma=s.level_gyro_scale_calibrated_sigma,
-                   level_gyro_cross_axis_sigma=s.level_gyro_scale_calibrated_sigma)
+                   level_gyro_scale_sigma=scale, level_gyro_cross_axis_sigma=cross)
 
 
 # indices into the coefficient array the compiled loop takes (QuaternionCoefficients.as_array)
