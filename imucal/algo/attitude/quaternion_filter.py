@@ -200,16 +200,21 @@ class QuaternionFilterSettings:
     """See level_acc_mps2."""
     level_s: float = 2.0
     """See level_acc_mps2, s."""
-    level_tilt_sigma_rad: float = 0.0015
-    """1σ of an anchor's direction per horizontal axis, rad (the simulated flights' hovers:
-    median 0.6 mrad, largest 1.2 mrad off). Their measured 1σ is smaller (flight seeds 0–19,
-    188 hovers: 0.62–0.65 mrad per axis; 0.39–0.52 mrad were an anchor the mean over its whole
-    steady run, median 2.7 s), but weighting the anchors by it does not help the yaw: flight
-    seeds 0–51, yaw ≤ VQF's on 42/52 at 1.5, 0.7 and 1.0 mrad alike (summed 98.7°, 91.8°,
-    94.4°), seeds 15 and 23 lost, 12 and 46 won at 0.7 — and seeds 2 and 6, where the whole
-    bias's z did not drift in flight (VQF holds its start there, and wins), worse: 0.66 →
-    1.02° and 1.05 → 1.15°. The anchors' vertical information is what moves the estimate
-    there (without anchors it stays within 0.16 mrad/s); more weight moves it further."""
+    level_tilt_sigma_rad: float = 0.00065
+    """1σ of an anchor's direction per horizontal axis, rad: the simulated flights' hovers'
+    measured 1σ (flight seeds 0–19, 188 hovers: 0.62–0.65 mrad per axis; median 0.6 mrad,
+    largest 1.2 mrad off; 0.39–0.52 mrad were an anchor the mean over its whole steady run,
+    median 2.7 s). It was 1.5 mrad, a bound on the largest; with the gyro matrix's residual
+    a calibration's own (``ImuData.gyro_matrix_sigma``), the measured 1σ wins the yaw: flight
+    seeds 0–51 (the bench's calibration, exact: matrix 1σ 0), yaw ≤ VQF's on 43/52 against
+    41/52 at 1.5 mrad, summed 93.5° against 99.6° (VQF 156.4°); seeds 20–51, which the
+    measurement did not use, 26/32 against 25/32 (57.0° against 62.7° before either change);
+    42–43/52 anywhere from 0.5 to 1.0 mrad. Seeds 2 and 6, where the whole bias's z did not
+    drift in flight (VQF holds its start there, and wins), lose more (0.55 → 0.83°, 1.03 →
+    1.15°): the anchors' vertical information is what moves the estimate there (without
+    anchors it stays within 0.16 mrad/s), and more weight moves it further; it is what
+    follows the drift everywhere else. Raw flights' final bias stays within 2σ (the σ
+    holds the datasheet's errors then, tests/test_quaternion_bias_coverage.py)."""
     level_max_s: float = 60.0
     """Longest interval between two anchors that is used, s."""
     level_gyro_noise_dps_per_sqrt_hz: float = 0.005
@@ -254,8 +259,10 @@ class QuaternionFilterSettings:
     level_gyro_scale_calibrated_sigma: float = 0.0015
     """level_gyro_scale_sigma and level_gyro_cross_axis_sigma after a calibration: a
     multi-position calibration's gyro matrix 1σ (``gyro.matrix_sigma`` of simulated sessions:
-    0.0001–0.0015, the larger taken). On the benchmark's exactly calibrated flights it costs
-    held-out flight seed 9's yaw 1.99° → 2.49° (VQF 2.49°; 2.02° at 0)."""
+    0.0001–0.0015, the larger taken), used when the calibration gives none (fuse takes its
+    own ``gyro.matrix_sigma`` when it has one, :func:`calibrated_anchors`). On the
+    benchmark's exactly calibrated flights (matrix σ 0) this fixed value cost flight seed
+    9's yaw 2.02° → 2.49° (VQF 2.49°)."""
     bias_estimation: bool = True
     """False: the bias stays at its initial value."""
     butterworth: bool = True
@@ -311,7 +318,9 @@ held-out 6–11): yaw ≤ VQF's on 37/46 against 32/46 without, the summed yaw 8
 98.7° (VQF 134.7°); the drones unchanged (their turning hovers are not steady enough to
 anchor).
 
-Where it loses to VQF (flight seeds 0–51: 2, 3, 6, 12, 24, 32, 38, 46, 48, 50), the whole
+Where it loses to VQF (flight seeds 0–51, as measured when this was written: 2, 3, 6, 12,
+24, 32, 38, 46, 48, 50; with the calibration's own gyro matrix σ and the anchors' measured
+1σ, level_tilt_sigma_rad: 2, 3, 6, 23, 24, 32, 38, 48, 50 — 43/52), the whole
 bias's z drifted little in flight: VQF holds its start estimate (the slope of its in-flight
 change on that drift 0.09 over the 48 seeds where its estimate did not run off by 2 mrad/s
 or more, this filter's 0.31 over all 52), which wins where the drift is small — wins by
@@ -324,7 +333,33 @@ mrad/s. Known exactly, the bias's
 temperature part alone (the simulator's truth) gives 1.21, 1.03, 0.38° there against
 VQF's 0.23, 0.32, 0.32°: on 2 and 3 the gyro's rate random walk cancelled the warm-up's
 trend, which six axes do not see in level flight (bench_attitude.py prints the drift per
-case)."""
+case).
+
+Tried for those seeds and not kept (flight seeds 0–51, the bench's calibration, VQF in the
+same process; before either change above: yaw ≤ VQF's 40/52, summed 103.0°):
+
+  - a held hypothesis for the z bias (unmoved since the last rest, H0) against the
+    filter's own (H1), the bias used the two averaged by their posterior weights (the
+    Savage–Dickey ratio on a clone state of the z bias at the rest): prior 0.2, 0.5, 0.8,
+    0.95, 0.99 → 40, 40, 36, 35, 36/52, summed 105.2°, 108.4°, 111.7°, 113.4°, 113.9°;
+    with the two changes above, prior 0.2, 0.5, 0.8 → 41, 41, 39/52 (96.4°, 102.0°,
+    108.4°; 43/52 and 93.5° without it). Seed 2 goes 0.55 → 0.35° (0.5) and 0.23° (0.95,
+    VQF's), seed 6 1.03 → 0.78° and 0.56°, but the drifting seeds lose more;
+  - a bank of filters with the bias random walk 0.0011, 0.003, 0.008 deg/s/√s, weighted
+    by their anchors' innovation likelihoods, the attitude their weighted quaternion mean:
+    39/52, 104.2° (the likelihood picks 0.0011, the simulator's own: its share of the
+    weight at the end 0.71–0.92); with a 30 s fading memory 39/52, 103.6°; 0.0003, 0.003,
+    0.012: 39/52, 104.5°; 0.003, 0.012: 40/52, 103.0°;
+  - one bias_random_walk_dps_per_sqrt_s of 0.0011, 0.002, 0.005, 0.008, 0.012: 39, 39, 41,
+    41, 40/52, summed 104.5°, 103.9°, 101.0°, 98.7°, 97.5°;
+  - bias_tempco_dps_per_c 0.05, 0.3: 39, 39/52, 109.0°, 94.5°.
+
+An oracle that picks per seed the best of those thirteen variants reaches 44/52; seeds 3, 6,
+24, 32, 35, 38, 48 and 50 lose under every one. Holding the bias, the evidence does not say
+where to hold: the seeds where nothing drifted (2, 3, 6, 38: 0.00–0.09 mrad/s) are those
+where holding wins, and even the whole bias known exactly at take-off and held loses to
+VQF on 2 and 6 (0.30°, 0.44° against 0.23°, 0.32°) — VQF's estimate's noise going the
+drift's way — while every step towards holding costs the seeds that drift."""
 
 def calibrated_anchors(s: QuaternionFilterSettings,
                        gyro_matrix_sigma: np.ndarray | None = None) -> QuaternionFilterSettings:
