@@ -35,8 +35,18 @@
  * - FIFO_COUNT is latched when FIFO_COUNTH is read; reading an empty FIFO repeats the last byte;
  * - -C ppm puts the sample clock off the AVR's crystal (a real chip's is, by up to about 1 %).
  *
+ * A run is deterministic in emulated time but for one thing: when the host's first bytes come
+ * (how soon it opened the pty and wrote, which a busy machine delays), and with that the phase
+ * of the firmware's loop against the sample clock. -H s makes that fixed too: the emulation
+ * waits at s seconds of emulated time until the host has written, and its bytes reach the AVR
+ * from that instant, so the same host commands give the same run bit for bit.
+ * The status file counts, after the resets that followed an overflow, the FIFO re-enables
+ * (enables_after_overflow) and those with a sample taken while the FIFO_EN write was on the bus,
+ * from its START to its data byte (enable_races): a sample the chip did not put in the FIFO,
+ * though a reader timing the write cannot tell it from the next one.
+ *
  * usage: mpu6050_harness FIRMWARE.elf SAMPLES.bin [-t emulated_seconds] [-w wall_seconds]
- *                        [-s status_file] [-W who_am_i] [-C clock_ppm]
+ *                        [-s status_file] [-W who_am_i] [-C clock_ppm] [-H hold_seconds]
  * Stops by itself after the emulated time, the wall-clock limit, or half a second of emulated
  * time after the last sample; writes the final register values and counts to the status file.
  */
@@ -94,6 +104,11 @@ typedef struct {
 	double phase;              /* the fraction of a cycle the sample clock carries */
 	long streaming_overflows;  /* overflow episodes a reader saw (it read the count during them) */
 	int episode_seen;
+	avr_cycle_count_t started_at;  /* the START of the transfer on the bus */
+	avr_cycle_count_t sampled_at;  /* the last sample's tick */
+	int reset_after_overflow;      /* the last FIFO_RESET followed an overflow */
+	long enables_after_overflow;   /* FIFO_EN set again after such a reset */
+	long enable_races;             /* ... with a sample taken while that write was on the bus */
 } mpu_t;
 
 static mpu_t mpu;
@@ -190,6 +205,7 @@ static avr_cycle_count_t sample_tick(avr_t *avr, avr_cycle_count_t when, void *p
 		uint8_t s[14];
 		memcpy(s, m->samples + 14 * m->tick, 14);
 		m->tick++;
+		m->sampled_at = when;
 		/* the accelerometer updates every 1 ms: faster ticks repeat its last value */
 		if (!m->have_accel || when - m->accel_at >= ms) {
 			m->accel_at = when - (when - m->wake_at) % ms;
@@ -241,7 +257,15 @@ static void write_reg(mpu_t *m, uint8_t reg, uint8_t v) {
 		}
 		m->awake = awake;
 	}
+	if (reg == 0x23 && v == 0xF8 && m->regs[0x23] != 0xF8 && m->reset_after_overflow) {
+		/* the FIFO takes samples again from here: one taken while this write was on the bus
+		 * (from its START) is not in it, though a reader timing the write cannot tell */
+		m->enables_after_overflow++;
+		if (m->awake && m->sampled_at >= m->started_at) m->enable_races++;
+		m->reset_after_overflow = 0;
+	}
 	if (reg == 0x6A && (v & 0x04)) {  /* FIFO_RESET (self-clearing): the flag stays */
+		m->reset_after_overflow = m->episode;
 		fifo_reset(m);
 		v &= ~0x04;
 	}
@@ -284,6 +308,7 @@ static void twi_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
 		m->index = 0;
 		if ((v.u.twi.addr >> 1) == MPU_ADDR) {
 			if (!m->read_from) m->read_from = m->avr->cycle;
+			m->started_at = m->avr->cycle;
 			m->selected = v.u.twi.addr;
 			avr_raise_irq(m->irq + TWI_IRQ_INPUT,
 				      avr_twi_irq_msg(TWI_COND_ACK, m->selected, 1));
@@ -454,7 +479,7 @@ int main(int argc, char **argv) {
 		fprintf(stderr, "usage: %s FIRMWARE.elf SAMPLES.bin [-t s] [-w s] [-s status]\n", argv[0]);
 		return 2;
 	}
-	double emu_s = 10.0, wall_s = 60.0;
+	double emu_s = 10.0, wall_s = 60.0, hold_s = -1.0;
 	uint8_t who = MPU_ADDR;
 	const char *status_path = NULL;
 	for (int i = 3; i + 1 < argc; i += 2) {
@@ -463,6 +488,7 @@ int main(int argc, char **argv) {
 		else if (!strcmp(argv[i], "-s")) status_path = argv[i + 1];
 		else if (!strcmp(argv[i], "-W")) who = (uint8_t)strtol(argv[i + 1], NULL, 0);
 		else if (!strcmp(argv[i], "-C")) mpu.clock_ppm = atof(argv[i + 1]);
+		else if (!strcmp(argv[i], "-H")) hold_s = atof(argv[i + 1]);
 	}
 	FILE *f = fopen(argv[2], "rb");
 	if (!f) { perror(argv[2]); return 2; }
@@ -514,6 +540,10 @@ int main(int argc, char **argv) {
 	uint8_t rx[256];
 	int rx_len = 0, rx_pos = 0;
 	avr_cycle_count_t next_rx = 0, next_flush = 0;
+	/* -H: the host's first bytes reach the AVR at this emulated instant exactly (the emulation
+	 * waits there for them), so that a run does not depend on how soon the host wrote */
+	int held = hold_s < 0;
+	avr_cycle_count_t hold_at = held ? 0 : (avr_cycle_count_t)llround(hold_s * avr->frequency);
 
 	signal(SIGTERM, on_signal);
 	signal(SIGINT, on_signal);
@@ -531,11 +561,23 @@ int main(int argc, char **argv) {
 		if (avr->cycle >= next_flush) {  /* every 0.1 ms of emulated time */
 			next_flush = avr->cycle + 1600;
 			if (tx_len) flush_tx();
-			if (rx_pos == rx_len) {
+			if (held && rx_pos == rx_len) {
 				ssize_t r = read(pty_master, rx, sizeof(rx));
 				rx_len = r > 0 ? (int)r : 0;
 				rx_pos = 0;
 			}
+		}
+		if (!held && avr->cycle >= hold_at) {
+			while (!stop_requested) {
+				ssize_t r = read(pty_master, rx, sizeof(rx));
+				if (r > 0) {
+					rx_len = (int)r;
+					rx_pos = 0;
+					break;
+				}
+				usleep(1000);
+			}
+			held = 1;
 		}
 		if (rx_pos < rx_len && avr->cycle >= next_rx) {
 			avr_raise_irq(uart_in, rx[rx_pos++]);
@@ -562,14 +604,15 @@ int main(int argc, char **argv) {
 				"USER_CTRL %d\nPWR_MGMT_1 %d\nticks %ld\npushed %ld\noverflows %ld\n"
 				"streaming_overflows %ld\n"
 				"overwritten %ld\nscl_hz %.0f\nuart_frame_us %.3f\nuart_bytes %ld\n"
-				"twi_steps %ld\nfifo_read_us %.1f\nemulated_s %.6f\nwall_s %.6f\n",
+				"twi_steps %ld\nfifo_read_us %.1f\nenables_after_overflow %ld\n"
+				"enable_races %ld\nemulated_s %.6f\nwall_s %.6f\n",
 				mpu.regs[0x19], mpu.regs[0x1A], mpu.regs[0x1B], mpu.regs[0x1C],
 				mpu.regs[0x23], mpu.regs[0x6A], mpu.regs[0x6B], mpu.tick, mpu.pushed,
 				mpu.overflows, mpu.streaming_overflows, mpu.overwritten,
 				(double)avr->frequency / scl_cycles(avr, twt.twi),
 				1e6 * ut.frame / avr->frequency, ut.bytes, twt.steps,
 				mpu.fifo_reads ? 1e6 * mpu.fifo_read_cycles / mpu.fifo_reads / avr->frequency : 0.0,
-				emu, wall);
+				mpu.enables_after_overflow, mpu.enable_races, emu, wall);
 			fclose(s);
 		}
 	}
