@@ -225,6 +225,36 @@ def test_overload_counts_every_loss_exactly(built):
     assert "accelerometer repeats" in s.config.note
 
 
+# -H: the emulated instants at which the host's commands reach the AVR, so the phase of the
+# firmware's loop against the sample clock is fixed (without it, how soon the host wrote decides
+# it, and a busy machine delays that). At these three phases the firmware before the two added
+# bounds in firstAfterReset() miscounted 3, 10 and 5 gaps (each one sample short or long; 11-13
+# of 48-49 re-enables after an overflow had a sample fall during the FIFO_EN write); at random
+# phases test_overload_counts_every_loss_exactly met such a phase now and then. With the bounds
+# 5-10 re-enables still meet a sample there and every gap is exact.
+RACE_HOLDS_S = (0.00570175, 0.0127036875, 0.0142040625)
+
+
+@pytest.mark.parametrize("hold_s", RACE_HOLDS_S)
+def test_overload_counts_every_loss_when_a_sample_falls_during_the_fifo_enable(built, hold_s):
+    """A sample the chip takes while the FIFO_EN write after an overflow's reset is on the bus
+    is not in the FIFO, and the counts read afterwards fit it as well as the next one; the bound
+    from the first count (the sample after the newest came after it began) and the one from the
+    write (the sample before the first came before it ended) tell them apart: every gap exact."""
+    rng = np.random.default_rng(1)
+    raw = rng.integers(-3000, 3000, (16000, 7)).astype(np.int16)
+    s, stats, regs, log = record_overloaded(built, raw, 4000.0, 0, 1.5,
+                                            harness_args=("-H", f"{hold_s:.10f}"))
+    # the race was there to be met: samples fell during re-enables after overflows
+    assert int(regs["enables_after_overflow"]) >= 40 and int(regs["enable_races"]) >= 3
+    where = truth_index(raw, s.raw)
+    assert (where >= 0).all() and np.all(np.diff(where) > 0)
+    c = s.unwrapped_counter()
+    gaps = np.flatnonzero(np.diff(where) != np.diff(c))
+    assert gaps.size == 0, [(int(i), where[i:i + 2].tolist(), c[i:i + 2].tolist()) for i in gaps]
+    assert s.samples + s.dropped == c[-1] - c[0] + 1 and s.dropped > 4000
+
+
 def test_loss_counts_with_a_chip_clock_off_the_crystal(built):
     """A real chip's sample clock is not the Arduino's crystal: 0.5 % off, the bounds that follow
     it keep every overflow's count within two samples (in the emulator: within one, mostly

@@ -160,14 +160,21 @@ static uint32_t latchFromUs, latchToUs;  // the last FIFO count was latched betw
 
 static uint16_t fifoCount() {
   uint8_t cnt[2] = {0, 0};
+  Wire.beginTransmission(addr);
+  Wire.write(REG_FIFO_COUNTH);
+  if (Wire.endTransmission(false) != 0) return 0xFFFF;  // the address, then a repeated START
+  // the chip latches the count as it sends the high byte, in this read: the bounds are the
+  // read's alone, not the register address's write before it
   latchFromUs = micros();
-  uint8_t got = readBytes(REG_FIFO_COUNTH, 2, cnt);  // one transfer: the count is latched
+  uint8_t got = Wire.requestFrom(addr, (uint8_t)2);
   latchToUs = micros();
+  for (uint8_t i = 0; i < got && i < 2; i++) cnt[i] = Wire.read();
   if (got != 2) return 0xFFFF;
   return ((uint16_t)cnt[0] << 8) | cnt[1];
 }
 
-static uint32_t fifoOnUs;  // samples taken before this are not in the FIFO after a reset
+static uint32_t fifoOnUs;    // samples taken before this are not in the FIFO after a reset
+static uint32_t fifoOnToUs;  // ... and the sample before the first in it was taken before this
 
 static void resetFifo() {
   writeReg(REG_FIFO_EN, 0x00);
@@ -175,6 +182,7 @@ static void resetFifo() {
   writeReg(REG_USER_CTRL, 0x40);  // FIFO_EN
   fifoOnUs = micros();
   writeReg(REG_FIFO_EN, 0xF8);    // temperature, gyro x y z, accelerometer: 14 bytes a sample
+  fifoOnToUs = micros() + 4;      // (micros() counts in steps of 4 µs)
   readReg(REG_INT_STATUS);        // FIFO_RESET leaves the overflow flag: reading clears it
 }
 
@@ -269,8 +277,14 @@ static uint32_t firstAfterReset(uint32_t fallback) {
     if (count >= SAMPLE_BYTES) {
       uint8_t c = count / SAMPLE_BYTES;
       // the first new sample was taken after the previous count began and, c - 1 periods
-      // before the newest, before this count ended
+      // before the newest, before this count ended; the one after the newest after this count
+      // began (c periods after the first); the one before the first before the FIFO_EN write
+      // ended. All of them: a sample taken during that write (not in the FIFO) fits the first
+      // two as well as the one after it does (tests/test_emulation.py, the race)
       uint32_t lo = prevFrom, hi = latchToUs - (uint32_t)(c - 1) * P;
+      uint32_t lo2 = latchFromUs - (uint32_t)c * P, hi2 = fifoOnToUs + P;
+      if ((int32_t)(lo2 - lo) > 0) lo = lo2;
+      if ((int32_t)(hi2 - hi) < 0) hi = hi2;
       uint32_t k = fallback;
       if (gridKnown) {  // the sample number whose place on the grid overlaps (lo, hi] most
         int32_t d = (int32_t)(lo + (hi - lo) / 2 - tickUs(gridIdx));
