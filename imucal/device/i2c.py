@@ -123,6 +123,7 @@ class Mpu6050:
         self.clock = clock
         self.sleep = sleep
         self.overflows = 0
+        self.t_enabled = 0  # host time (ns) the last FIFO_EN write ended (reset_fifo)
         self.chip = mpu6050.COMPATIBLE_CHIPS[mpu6050.WHO_AM_I_VALUE]
         self.rate_hz = 0.0
         self.next_index = 0  # the sample number of the next sample the FIFO hands out
@@ -157,12 +158,14 @@ class Mpu6050:
 
     def reset_fifo(self) -> int:
         """Empties the FIFO and restarts it; returns the host time (ns) before which no sample
-        taken is in it."""
+        taken is in it (and sets :attr:`t_enabled`, before which the sample before the first in
+        it was taken)."""
         self._w(FIFO_EN, 0x00)
         self._w(USER_CTRL, 0x04)  # FIFO_RESET
         self._w(USER_CTRL, 0x40)  # FIFO_EN
         t = self.clock()
         self._w(FIFO_EN, FIFO_ALL)
+        self.t_enabled = self.clock()
         self._r(INT_STATUS)  # FIFO_RESET leaves the overflow flag: reading clears it
         return t
 
@@ -215,8 +218,13 @@ class Mpu6050:
                 c = count // SAMPLE_BYTES
                 if count % SAMPLE_BYTES == 0 and self.sample_clock.known:
                     # the first new sample came after the previous count began and, c - 1
-                    # periods before the newest, before this count ended
-                    lo, hi = prev, t1 - (c - 1) * period
+                    # periods before the newest, before this count ended; the one after the
+                    # newest after this count began, the one before the first before the
+                    # FIFO_EN write ended (a sample taken during that write is not in the FIFO,
+                    # and the first two bounds fit it as well as the next one;
+                    # docs/serial-protocol.md)
+                    lo = max(prev, t0 - c * period)
+                    hi = min(t1 - (c - 1) * period, self.t_enabled + period)
                     first = self.sample_clock.place(lo, hi)
                     self.sample_clock.observe(first + c - 1, lo + c * period, t1)
                 break
