@@ -51,7 +51,7 @@ def compile_kernels(n: int = 3000, part: str | None = None) -> list[str]:
     or those of one of :data:`PARTS`; the names of those compiled."""
     import numpy as np
 
-    from imucal.algo import allan, clipped_stats, integration
+    from imucal.algo import allan, clipped_stats, iir, integration
     from imucal.algo.attitude import (
         compensation,
         complementary,
@@ -72,13 +72,14 @@ def compile_kernels(n: int = 3000, part: str | None = None) -> list[str]:
     q0 = np.array([1.0, 0.0, 0.0, 0.0])
     if part in (None, "filter"):
         # the quaternion filter, whole and chunk by chunk (live), and the smoother's kernels
-        # (rest detection, strapdown, the per-sample quaternion kernels)
+        # (rest detection, strapdown, the per-sample quaternion kernels, the low-pass's
+        # sections: algo/iir)
         quaternion_filter.run_quaternion_filter(gyro, accel, t, q0, temp=temp)
         quaternion_filter.temperature_offset_chunk(temp, 0.1, True, np.zeros(3), np.empty(n))
         smoother.smooth(gyro, accel, t, rate, with_sigma=True, temp=temp)
     if part in (None, "others"):
         _others(n, rate, t, gyro, accel, q0)
-    modules = (allan, clipped_stats, integration, compensation, complementary,
+    modules = (allan, clipped_stats, iir, integration, compensation, complementary,
                gyro_integration, offline_bias, offline_vqf, preflight, quaternion_filter, smoother,
                drift_smoother, csv_format, serial_protocol, ulog)
     return sorted(f"{m.__name__}.{k}" for m in modules for k, v in vars(m).items()

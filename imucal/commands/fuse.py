@@ -154,6 +154,7 @@ def fuse_cmd(
                              kinematics=None if kinematics is None else kinematics.value)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
+    data.saturated = None  # N×6 bool that no attitude method reads (6 B per sample at the peak)
     rows = _bias_rows(data.n)  # only what --json shows of the bias (issue 19 item 5)
     result = fuse(data, settings, bias_rows=rows)
     q_true = load_reference(data, reference)
@@ -332,6 +333,7 @@ def sweep_cmd(
 
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,
                       imu=imu, topic=topic)
+    data.saturated = None  # (as fuse's: the sweep reads no saturation flags)
     text = grids[name][1]
     values = None if text is None else parse_range(text)
     q_true = load_reference(data, reference)

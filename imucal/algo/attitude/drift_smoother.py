@@ -869,8 +869,7 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     :func:`smoother._filtfilt_blocks` does), then backward in place: the same values to the
     bit, with one N×3 (the result) instead of the rate, frame I and the rotated
     accelerometer (80 B per sample; issue 19 item 5)."""
-    from scipy import signal
-
+    from imucal.algo import iir
     from imucal.algo.attitude.smoother import _backward_pass, butter_sos
 
     n = len(t)
@@ -882,7 +881,7 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
     t = np.ascontiguousarray(t, float)
     zero = bool(leave_out.any() and not leave_out.all())
     sos = butter_sos(rate_hz, tau_s)
-    zi0 = signal.sosfilt_zi(sos)[:, :, None]
+    zi0 = iir.sos_initial_state(sos)[:, :, None]
     q_start = np.array([1.0, 0.0, 0.0, 0.0])
     # the forward pass starts at the mean of the first n0 rotated rows (row-major)
     m0 = min(n, max(1, int(math.ceil(tau_s * rate_hz))))
@@ -918,7 +917,7 @@ def _pass_blocks(w_rows: Rows, accel: np.ndarray, t: np.ndarray, rate_hz: float,
         x = kernels.rotate(q, accel[a:z])
         if zero:
             x[leave_out[a:z]] = 0.0
-        out[a:z], zi = signal.sosfilt(sos, x, axis=0, zi=zi)
+        _, zi = iir.sosfilt(sos, x, zi, out=out[a:z])
         if j0 < len(nodes) - 1:
             cols = [np.ones(z - a)] + ([d_temp.rows(a, z)] if d_temp is not None else []) \
                 + ([w[:, 0], w[:, 1], w[:, 2]] if scale else [])

@@ -1459,8 +1459,9 @@ def filter_reference(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, coef: Quat
 
 
 def _butter(tau: float, t: np.ndarray) -> tuple[float, float, float, float, float]:
-    """(b0, b1, b2, a1, a2) of the Butterworth low-pass for the median sample period."""
-    from scipy import signal
+    """(b0, b1, b2, a1, a2) of the Butterworth low-pass for the median sample period
+    (``scipy.signal.butter(2, fc, fs=1/dt)`` to the bit: :mod:`imucal.algo.iir`)."""
+    from imucal.algo import iir
 
     if tau <= 0 or len(t) < 3:
         return (0.0,) * 5
@@ -1468,7 +1469,7 @@ def _butter(tau: float, t: np.ndarray) -> tuple[float, float, float, float, floa
     fc = math.sqrt(2.0) / (2.0 * math.pi * tau)
     if not 0 < fc * dt < 0.5:
         return (0.0,) * 5
-    b, a = signal.butter(2, fc, fs=1.0 / dt)
+    b, a = iir.butter2_ba(fc, 1.0 / dt)
     return (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
 
 

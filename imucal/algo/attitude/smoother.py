@@ -60,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imucal._memory import release
+from imucal.algo import iir
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
 from imucal.algo.attitude.drift_smoother import (
@@ -349,18 +350,16 @@ def zero_phase(gyro, accel, t, rate_hz, bias, tau_s: float,
         del a_i
         lowpass_two_way(lp, rate_hz, tau_s, out=lp)
     else:
-        from scipy import signal
-
         sos = butter_sos(rate_hz, tau_s)
         n0 = max(1, int(math.ceil(tau_s * rate_hz)))
         m0 = min(n, n0)  # the start: the mean of the first n0 rows, row-major
         x0 = np.concatenate([kernels.rotate(qb, accel[s:e]) for s, e, qb
                              in strapdown_blocks(gyro[:m0], t[:m0], q0, bias)])
-        zi0 = signal.sosfilt_zi(sos)[:, :, None]
+        zi0 = iir.sos_initial_state(sos)[:, :, None]
         zi = zi0 * x0.mean(axis=0)
         del x0
         for s, e, qb in strapdown_blocks(gyro, t, q0, bias):
-            lp[s:e], zi = signal.sosfilt(sos, kernels.rotate(qb, accel[s:e]), axis=0, zi=zi)
+            _, zi = iir.sosfilt(sos, kernels.rotate(qb, accel[s:e]), zi, out=lp[s:e])
         _backward_pass(sos, zi0, lp)
     for s, e, qb in strapdown_blocks(gyro, t, q0, bias):
         q[s:e] = kernels.align_vertical(qb, np.array(lp[s:e]))
@@ -402,11 +401,10 @@ def lowpass_two_way(x: np.ndarray, rate_hz: float, tau_s: float,
 
 def butter_sos(rate_hz: float, tau_s: float) -> np.ndarray:
     """:func:`lowpass_two_way`'s filter: second-order Butterworth at √2/(2πτ) (at most 0.45
-    of the rate), as second-order sections."""
-    from scipy import signal  # only when the smoother runs (issue 19 item 3)
-
+    of the rate), as second-order sections: ``scipy.signal.butter(2, fc, fs=rate_hz,
+    output="sos")`` to the bit, without importing scipy.signal (:mod:`imucal.algo.iir`)."""
     fc = math.sqrt(2.0) / (2.0 * math.pi * tau_s)
-    return signal.butter(2, min(fc, 0.45 * rate_hz), fs=rate_hz, output="sos")
+    return iir.butter2_sos(min(fc, 0.45 * rate_hz), rate_hz)
 
 
 def _filtfilt(sos: np.ndarray, x: np.ndarray, n0: int) -> np.ndarray:
@@ -414,7 +412,8 @@ def _filtfilt(sos: np.ndarray, x: np.ndarray, n0: int) -> np.ndarray:
     steady at the mean of the first n0 samples (one sample, vibrating, would be seen for
     seconds: 0.82° RMSE over a vibrating still start against 0.04° this way), the backward
     pass steady at the forward pass's last output. (The whole-array version of
-    :func:`_filtfilt_blocks`, kept for the test that they agree.)"""
+    :func:`_filtfilt_blocks`, kept for the test that they agree; by ``scipy.signal``'s
+    sosfilt, so that test also holds :mod:`imucal.algo.iir`'s kernels to scipy's.)"""
     from scipy import signal
 
     zi = signal.sosfilt_zi(sos)[:, :, None]
@@ -429,18 +428,15 @@ def _filtfilt_blocks(sos: np.ndarray, x: np.ndarray, n0: int, out: np.ndarray | 
     block (forward from the first, backward from the last): the same values to the bit, into
     ``out`` (N×3; x itself allowed; None: a new one laid out column-major, as sosfilt's output
     is), with a block's temporaries instead of ≈ 72 B per sample (issue 19 item 5)."""
-    from scipy import signal
-
     n = len(x)
-    zi0 = signal.sosfilt_zi(sos)[:, :, None]
+    zi0 = iir.sos_initial_state(sos)[:, :, None]
     # the start's mean over the first n0 rows laid out row-major whatever x's layout (a copy of
     # those rows only when x is column-major): the layout decides the order the mean adds in
     zi = zi0 * np.ascontiguousarray(x[:n0]).mean(axis=0)
     if out is None:
         out = np.empty((x.shape[1], n)).T
     for a in range(0, n, block):
-        y, zi = signal.sosfilt(sos, x[a:a + block], axis=0, zi=zi)
-        out[a:a + block] = y
+        _, zi = iir.sosfilt(sos, x[a:a + block], zi, out=out[a:a + block])
     _backward_pass(sos, zi0, out, block)
     return out
 
@@ -448,14 +444,13 @@ def _filtfilt_blocks(sos: np.ndarray, x: np.ndarray, n0: int, out: np.ndarray | 
 def _backward_pass(sos: np.ndarray, zi0: np.ndarray, out: np.ndarray, block: int = 1 << 16
                    ) -> None:
     """:func:`_filtfilt_blocks`' backward pass over ``out`` (the forward pass's output), in
-    place, a block at a time from the last, steady at its last row."""
-    from scipy import signal
-
+    place, a block at a time from the last, steady at its last row (each block's rows
+    reversed, a view: filtered in place)."""
     zi = zi0 * out[-1]
     for z in range(len(out), 0, -block):
         a = max(0, z - block)
-        y, zi = signal.sosfilt(sos, out[a:z][::-1], axis=0, zi=zi)
-        out[a:z] = y[::-1]
+        rows = out[a:z][::-1]
+        _, zi = iir.sosfilt(sos, rows, zi, out=rows)
 
 
 def pass_weights(t: np.ndarray, still_first: bool, still_last: bool, tau_s: float,
@@ -561,8 +556,6 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     rejection of linear acceleration near ω_c, one that turns loses by its slower rejection
     of the drift below it). ``bias``: N×3 (or 3), or a function of (a, z) giving its rows;
     the bias error from ``bias_sigma`` (N×3), or ``bias_sq`` (its :func:`bias_power`)."""
-    from scipy import signal
-
     n = len(t)
     if n < 64 or tau_s <= 0:
         return 0.0
@@ -585,10 +578,9 @@ def blend_weight(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: fl
     fs_d = rate_hz / r
     x = _decimate(x, r)
     seg = min(len(x), int(60.0 * fs_d))
-    f, px = signal.welch(x, fs=fs_d, nperseg=seg, axis=0)
+    f, px = iir.welch(x, fs_d, seg)
     del x
-    _, pg = signal.welch(_horizontal_rate_decimated(gyro, t, bias, m, r), fs=fs_d, nperseg=seg,
-                         axis=0)
+    _, pg = iir.welch(_horizontal_rate_decimated(gyro, t, bias, m, r), fs_d, seg)
     return _weight(f, px, pg, tau_s, gyro_scale_sigma, bias_sq, bias_time_s)
 
 
@@ -633,8 +625,6 @@ def blend_weight_whole(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_
                        ) -> float:
     """:func:`blend_weight` from frame I (N×4) held whole and :func:`decimate_whole`: its
     plain version, kept for the test that they agree."""
-    from scipy import signal
-
     n = len(t)
     if n < 64 or tau_s <= 0:
         return 0.0
@@ -651,7 +641,7 @@ def blend_weight_whole(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_
     fs_d = rate_hz / r
     x = decimate_whole(x, r)
     seg = min(len(x), int(60.0 * fs_d))
-    f, px = signal.welch(x, fs=fs_d, nperseg=seg, axis=0)
+    f, px = iir.welch(x, fs_d, seg)
     del x
     w_i = np.empty((n, 3))  # the rate in frame I, a block at a time; about its vertical m
     for a in range(0, n, quat.BLOCK):
@@ -664,7 +654,7 @@ def blend_weight_whole(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_
     for c in range(3):
         w_h[:, c] -= p_m * m[c]
     del p_m
-    _, pg = signal.welch(decimate_whole(w_h, r), fs=fs_d, nperseg=seg, axis=0)
+    _, pg = iir.welch(decimate_whole(w_h, r), fs_d, seg)
     sb2 = None
     if bias_sigma is not None:  # the bias error's power, the whole array's mean of |σ|²
         sb2 = float(np.mean(np.sum(np.square(bias_sigma[np.isfinite(bias_sigma).all(axis=1)]),

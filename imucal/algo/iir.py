@@ -1,0 +1,204 @@
+"""The few pieces of ``scipy.signal`` the attitude methods use, in numpy and one numba kernel:
+importing ``scipy.signal`` costs ≈ 75 MB of resident memory (it imports scipy.stats, optimize,
+interpolate, …) and ≈ 0.7–0.9 s, which ``fuse --method smoother`` paid for a second-order
+low-pass and a PSD (issue 19 items 3 and 5).
+
+- :func:`butter2_sos`, :func:`butter2_ba`: the second-order Butterworth low-pass, digital, by
+  the bilinear transform of the analogue prototype (poles −exp(±iπ/4), pre-warped cut-off),
+  computed by the same numpy operations in the same order as ``scipy.signal.butter(2, fc,
+  fs=fs, output="sos" | "ba")`` (``buttap`` → ``lp2lp_zpk`` → ``bilinear_zpk`` → ``zpk2sos`` /
+  ``zpk2tf``), so the coefficients are scipy's to the bit (tests/test_iir.py): a low-pass whose
+  poles are within 10⁻³ of z = 1 turns a last-bit difference of its coefficients into 10⁻¹⁰ of
+  its output.
+- :func:`sos_initial_state`: ``scipy.signal.sosfilt_zi`` (each section's steady state for a
+  unit step, its ``lfilter_zi``: the 2×2 system (I − Aᵀ) z = b₁.₂ − a₁.₂·b₀ solved by
+  ``numpy.linalg.solve``, scaled by the DC gains of the sections before it).
+- :func:`sosfilt`: ``scipy.signal.sosfilt(sos, x, axis=0, zi=zi)`` — the cascade of
+  direct-form-II-transposed sections, scipy's arithmetic in scipy's order, compiled
+  (:func:`_sosfilt_kernel`); :func:`sosfilt_reference` is its plain twin.
+- :func:`welch`: ``scipy.signal.welch(x, fs, nperseg=m, axis=0)`` with its defaults (periodic
+  Hann window, half overlap, each segment's mean removed, one-sided density, the mean over
+  the segments) by ``numpy.fft`` (scipy's pocketfft build: equal to ≈ 1e-15 relative).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from imucal._numba import njit
+
+
+def _butter2_zpk(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(zeros, poles, gain) of the digital second-order Butterworth low-pass at ``cutoff_hz``
+    (0 < cutoff < rate/2): ``scipy.signal.butter(2, cutoff_hz, fs=rate_hz, output="zpk")``,
+    operation for operation."""
+    wn = np.asarray(cutoff_hz, dtype=np.float64) / (rate_hz / 2)
+    if not 0 < wn < 1:
+        raise ValueError(f"cut-off {cutoff_hz} Hz not within 0 … {rate_hz / 2} Hz")
+    fs = 2.0  # the normalised frequencies' sampling rate
+    warped = 2 * fs * np.tan(np.pi * wn / fs)  # pre-warped cut-off, rad/s
+    # analogue prototype (unit cut-off): no zeros, poles −exp(iπm/4) for m = −1, 1, gain 1
+    m = np.arange(-1, 2, 2, dtype=np.float64)
+    p = -np.exp(1j * np.pi * m / (2 * 2))
+    z = np.asarray([], dtype=np.float64)
+    # to the cut-off: poles scaled, gain by wo² (two more poles than zeros)
+    wo = float(warped)
+    p = wo * p
+    k = 1.0 * wo**2
+    # bilinear transform: s → 2fs(z − 1)/(z + 1); the two zeros at infinity go to z = −1
+    fs2 = 2.0 * fs
+    z_z = np.concatenate(((fs2 + z) / (fs2 - z), -np.ones(2)))
+    p_z = (fs2 + p) / (fs2 - p)
+    k_z = k * np.real(np.prod(fs2 - z) / np.prod(fs2 - p))
+    return z_z, p_z, np.asarray(k_z)
+
+
+def _poly(roots: np.ndarray) -> np.ndarray:
+    """The monic polynomial of ``roots`` (highest power first), real when they are real or
+    come in conjugate pairs: scipy's ``_polyutils.poly`` (one convolution per root)."""
+    a = np.ones((1,), dtype=roots.dtype)
+    one = np.ones_like(roots[0])
+    for r in roots:
+        a = np.convolve(a, np.stack((one, -r)), mode="full")
+    if np.iscomplexobj(a):
+        c = np.asarray(roots, dtype=np.complex128)
+        if np.all(np.sort(np.imag(c)) == np.sort(np.imag(np.conj(c)))):
+            a = np.asarray(np.real(a), copy=True)
+    return a
+
+
+def butter2_ba(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a), 3 each, of the digital second-order Butterworth low-pass: ``scipy.signal.butter(
+    2, cutoff_hz, fs=rate_hz)`` to the bit."""
+    z, p, k = _butter2_zpk(cutoff_hz, rate_hz)
+    return np.multiply(k, _poly(z)), np.atleast_1d(np.asarray(_poly(p)))
+
+
+def butter2_sos(cutoff_hz: float, rate_hz: float) -> np.ndarray:
+    """The same low-pass as one second-order section (1×6: b0 b1 b2 1 a1 a2):
+    ``scipy.signal.butter(2, cutoff_hz, fs=rate_hz, output="sos")`` to the bit (zpk2sos: the
+    pole pair averaged with its conjugate, paired with the two zeros at −1, the gain in b)."""
+    z, p, k = _butter2_zpk(cutoff_hz, rate_hz)
+    p = p[np.lexsort((abs(p.imag), p.real))]  # _cplxreal: the pair, its upper pole averaged
+    upper = (p[p.imag > 0] + p[p.imag < 0].conj()) / 2
+    sos = np.zeros((1, 6))
+    sos[0, :3] = _poly(np.asarray(z[:2], dtype=np.float64))
+    sos[0, 3:] = _poly(np.concatenate((upper, upper.conj())))
+    sos[0][:3] *= k.real
+    return sos
+
+
+def _lfilter_zi(b: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """The steady state of a direct-form-II-transposed filter (b, a; a[0] ≠ 0) for a unit
+    step: ``scipy.signal.lfilter_zi``, by numpy's solver."""
+    b, a = np.atleast_1d(np.asarray(b, float)), np.atleast_1d(np.asarray(a, float))
+    while len(a) > 1 and a[0] == 0.0:
+        a = a[1:]
+    if a[0] != 1.0:
+        b, a = b / a[0], a / a[0]
+    n = max(len(a), len(b))
+    a = np.concatenate((a, np.zeros(n - len(a))))
+    b = np.concatenate((b, np.zeros(n - len(b))))
+    companion = np.zeros((n - 1, n - 1))
+    companion[0, :] = -a[1:] / (1.0 * a[0:1])
+    companion[np.arange(1, n - 1), np.arange(0, n - 2)] = 1
+    return np.linalg.solve(np.eye(n - 1) - companion.T, b[1:] - a[1:] * b[0])
+
+
+def sos_initial_state(sos: np.ndarray) -> np.ndarray:
+    """(sections, 2): each section's state at rest for a unit step at the input:
+    ``scipy.signal.sosfilt_zi(sos)``."""
+    sos = np.asarray(sos, float)
+    zi = np.empty((len(sos), 2))
+    scale = 1.0
+    for s in range(len(sos)):
+        b, a = sos[s, :3], sos[s, 3:]
+        zi[s] = scale * _lfilter_zi(b, a)
+        scale *= b.sum() / a.sum()
+    return zi
+
+
+@njit(cache=True, nogil=True)
+def _sosfilt_kernel(sos, x, zi, out):
+    """``out`` (N×C, may be ``x`` itself) ← the sections ``sos`` (S×6, a0 = 1) run down each
+    column of ``x`` (N×C), the state ``zi`` (S×2×C) carried and left as it ends: scipy's
+    ``_sosfilt`` (direct form II transposed), its operations in its order."""
+    n, c = x.shape
+    ns = sos.shape[0]
+    for j in range(c):
+        for i in range(n):
+            x_cur = x[i, j]
+            for s in range(ns):
+                x_new = sos[s, 0] * x_cur + zi[s, 0, j]
+                zi[s, 0, j] = sos[s, 1] * x_cur - sos[s, 4] * x_new + zi[s, 1, j]
+                zi[s, 1, j] = sos[s, 2] * x_cur - sos[s, 5] * x_new
+                x_cur = x_new
+            out[i, j] = x_cur
+
+
+def _check_sos(sos: np.ndarray) -> np.ndarray:
+    sos = np.ascontiguousarray(sos, float)
+    if sos.ndim != 2 or sos.shape[1] != 6 or not np.all(sos[:, 3] == 1.0):
+        raise ValueError("sos must be (sections, 6) with a0 = 1 in each")
+    return sos
+
+
+def sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray, out: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(y, final state): the sections ``sos`` down the rows of ``x`` (N×C, any layout; a
+    reversed view runs backward in time) from the state ``zi`` (S×2×C; it is not changed):
+    ``scipy.signal.sosfilt(sos, x, axis=0, zi=zi)`` to the bit. ``out``: where y goes (N×C;
+    ``x`` itself allowed); None: a new array laid out column-major, as scipy's output is."""
+    sos = _check_sos(sos)
+    if x.ndim != 2:
+        raise ValueError("x must be N×C")
+    state = np.array(zi, dtype=float, order="C")  # a copy: the kernel carries it
+    if state.shape != (len(sos), 2, x.shape[1]):
+        raise ValueError(f"zi must be {(len(sos), 2, x.shape[1])}, got {state.shape}")
+    if out is None:
+        out = np.empty((x.shape[1], x.shape[0])).T
+    _sosfilt_kernel(sos, x, state, out)
+    return out, state
+
+
+def sosfilt_reference(sos: np.ndarray, x: np.ndarray, zi: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sosfilt` as the difference equations read, a sample at a time over all columns
+    (plain numpy): its twin, kept for the test that they agree."""
+    sos = _check_sos(sos)
+    state = np.array(zi, dtype=float)
+    y = np.empty(x.shape)
+    for i in range(len(x)):
+        v = np.array(x[i], dtype=float)
+        for s, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+            w = b0 * v + state[s, 0]
+            state[s, 0] = b1 * v - a1 * w + state[s, 1]
+            state[s, 1] = b2 * v - a2 * w
+            v = w
+        y[i] = v
+    return y, state
+
+
+def welch(x: np.ndarray, rate_hz: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """(frequencies (Hz), one-sided power spectral density of each column): Welch's average of
+    the periodograms of ``nperseg``-long segments (1 ≤ nperseg ≤ N) of ``x`` (N or N×C) half
+    overlapping, each less its mean, under a periodic Hann window, as density (units²/Hz):
+    ``scipy.signal.welch(x, fs=rate_hz, nperseg=nperseg, axis=0)`` (to ≈ 1e-15 relative)."""
+    x = np.asarray(x, float)
+    n, m = len(x), int(nperseg)
+    if not 1 <= m <= n:
+        raise ValueError(f"nperseg must be within 1 … {n}")
+    fac = np.linspace(-np.pi, np.pi, m + 1)[:m]  # Hann, periodic: the symmetric M+1 less its end
+    win = 0.5 * np.cos(0 * fac) + 0.5 * np.cos(fac)
+    hop = m - m // 2
+    segments = (n - m // 2) // hop
+    shape = (m // 2 + 1,) + x.shape[1:]
+    acc = np.zeros(shape)
+    w = win.reshape((m,) + (1,) * (x.ndim - 1))
+    for k in range(segments):
+        seg = x[k * hop:k * hop + m]
+        spec = np.fft.rfft(w * (seg - seg.mean(axis=0)), axis=0)
+        acc += spec.real**2 + spec.imag**2
+    psd = acc / segments / (rate_hz * (win * win).sum())
+    psd[1:-1 if m % 2 == 0 else None] *= 2
+    return np.fft.rfftfreq(m, 1.0 / rate_hz), psd
