@@ -1,7 +1,7 @@
-"""imucal.algo.iir, the Butterworth design, sosfilt and Welch PSD the attitude methods use in
-place of scipy.signal (≈ 75 MB of imports: issue 19 item 5), held to scipy.signal itself: the
-filter's coefficients, initial state and output to the bit, the PSD to 1e-12; and the fuse
-methods that used scipy.signal no longer import it."""
+"""imucal.algo.iir, the Butterworth design, sosfilt, the bilinear transform, lfilter and Welch
+PSD the attitude methods use in place of scipy.signal (≈ 75 MB of imports: issue 19 item 5),
+held to scipy.signal itself: the filters' coefficients, initial states and outputs to the bit,
+the PSD to 1e-12; and the fuse methods that used scipy.signal no longer import it."""
 
 import json
 import math
@@ -95,22 +95,67 @@ def test_welch_is_scipys(n, m, cols):
         iir.welch(x, 12.5, n + 1)
 
 
+@pytest.mark.parametrize("order", [1, 3])
+def test_tustin_and_lfilter_zi_are_scipys_to_the_bit(order):
+    """tustin equals scipy.signal.cont2discrete((num, den), dt, method="bilinear") and
+    lfilter_zi scipy's, to the bit, for the compensation method's F(p) of order 1 and 3 over
+    time constants of 0.03–100 s and rates of 50 Hz–1 kHz (a third-order F at 1 kHz and 2 s
+    has its poles 5e-4 from z = 1: a last bit of a coefficient moves its DC gain by 1e-6)."""
+    rng = np.random.default_rng(order)
+    for _ in range(200):
+        t = float(10 ** rng.uniform(-1.5, 2.0))
+        dt = 1.0 / float(rng.choice([50.0, 100.0, 200.0, 500.0, 1000.0, 99.7]))
+        num, den = ([1.0], [t, 1.0]) if order == 1 else \
+            ([3 * t, 1.0], [t**3, 3 * t**2, 3 * t, 1.0])
+        b0, a0, _ = signal.cont2discrete((num, den), dt, method="bilinear")
+        b, a = iir.tustin(num, den, dt)
+        assert np.array_equal(b, np.ravel(b0)) and np.array_equal(a, np.ravel(a0)), (t, dt)
+        assert np.array_equal(iir.lfilter_zi(b, a), signal.lfilter_zi(b, a))
+    with pytest.raises(ValueError):
+        iir.tustin([1.0, 0.0, 0.0], [1.0, 1.0], 0.01)  # improper
+
+
+@pytest.mark.parametrize("b,a", [([0.3, 0.1], [2.0, -0.5, 0.1]), ([0.5], [1.0, -0.5]),
+                                 ([0.25], [1.0]), ("compensation", None)])
+def test_lfilter_kernel_its_twin_and_scipy_agree_to_the_bit(b, a):
+    """The compiled lfilter, its plain twin and scipy.signal.lfilter(axis=0, zi=…) give the
+    same output and final state to the bit: N×C and N, b and a of unequal lengths, a[0] ≠ 1,
+    an FIR (a = [1]); a run cut in two blocks (the state carried) equals the whole run."""
+    if b == "compensation":
+        b, a = iir.tustin([6.0, 1.0], [8.0, 12.0, 6.0, 1.0], 0.001)
+    rng = np.random.default_rng(len(b) + len(a))
+    m = max(len(a), len(b)) - 1
+    x = np.cumsum(rng.normal(0, 1, (4001, 2)), axis=0)
+    zi = rng.normal(0, 1, (m, 2))
+    want, want_z = signal.lfilter(b, a, x, axis=0, zi=zi)
+    for got, got_z in (iir.lfilter(b, a, x, zi), iir.lfilter_reference(b, a, x, zi)):
+        assert np.array_equal(got, want) and np.array_equal(got_z, want_z)
+    w1, z1 = signal.lfilter(b, a, x[:, 1], zi=zi[:, 1])
+    g1, f1 = iir.lfilter(b, a, x[:, 1], zi[:, 1])
+    assert np.array_equal(g1, w1) and np.array_equal(f1, z1)
+    first, za = iir.lfilter(b, a, x[:1500], zi)
+    second, zb = iir.lfilter(b, a, x[1500:], za)
+    assert np.array_equal(np.vstack([first, second]), want) and np.array_equal(zb, want_z)
+
+
 _MODULES_AFTER = ("import sys, json\nfrom imucal.cli import main\n"
                   "sys.argv = ['imucal', *sys.argv[1:]]\ntry:\n    main()\n"
                   "except SystemExit:\n    pass\n"
                   "print(json.dumps('scipy.signal' in sys.modules), file=sys.stderr)")
 
 
-@pytest.mark.parametrize("method", ["quaternion", "smoother"])
-def test_fuse_does_not_import_scipy_signal(tmp_path, method):
-    """fuse --method quaternion / smoother, on a log long enough for the compiled kernels
-    (IMUCAL_JIT=always), no longer imports scipy.signal (it cost the smoother ≈ 75 MB of its
-    peak: bench/bench_memory.py)."""
+@pytest.mark.parametrize("args", [["--method", "quaternion"], ["--method", "smoother"],
+                                  ["--method", "compensation"],
+                                  ["--method", "compensation", "--form", "euler"]])
+def test_fuse_does_not_import_scipy_signal(tmp_path, args):
+    """fuse --method quaternion / smoother / compensation (both forms), every kernel compiled
+    (IMUCAL_JIT=always), no longer imports scipy.signal (≈ 75 MB of the smoother's peak:
+    bench/bench_memory.py)."""
     import os
 
     out = tmp_path / "att.csv"
     proc = subprocess.run([sys.executable, "-c", _MODULES_AFTER, "fuse",
-                           str(ROOT / "sample_logs" / "flight.mcap"), "--method", method, "-o",
+                           str(ROOT / "sample_logs" / "flight.mcap"), *args, "-o",
                            str(out)], capture_output=True, text=True, timeout=600, check=True,
                           env={**os.environ, "IMUCAL_JIT": "always"})
     assert json.loads(proc.stderr.strip().splitlines()[-1]) is False, proc.stderr

@@ -16,6 +16,13 @@ low-pass and a PSD (issue 19 items 3 and 5).
 - :func:`sosfilt`: ``scipy.signal.sosfilt(sos, x, axis=0, zi=zi)`` — the cascade of
   direct-form-II-transposed sections, scipy's arithmetic in scipy's order, compiled
   (:func:`_sosfilt_kernel`); :func:`sosfilt_reference` is its plain twin.
+- :func:`tustin`, :func:`lfilter`, :func:`lfilter_zi`: the compensation method's filter — a
+  continuous transfer function discretised by the bilinear transform, ``scipy.signal.
+  cont2discrete((num, den), dt, method="bilinear")`` operation for operation (its state-space
+  route: ``tf2ss``, the generalised bilinear transform by ``scipy.linalg.solve`` — scipy.linalg
+  is loaded with numba anyway, for its BLAS —, ``ss2tf`` by ``numpy.poly``), and run as
+  ``scipy.signal.lfilter`` (direct form II transposed, scipy's arithmetic in its order,
+  compiled: :func:`_lfilter_kernel`; :func:`lfilter_reference` its plain twin), to the bit.
 - :func:`welch`: ``scipy.signal.welch(x, fs, nperseg=m, axis=0)`` with its defaults (periodic
   Hann window, half overlap, each segment's mean removed, one-sided density, the mean over
   the segments) by ``numpy.fft`` (scipy's pocketfft build: equal to ≈ 1e-15 relative).
@@ -88,7 +95,7 @@ def butter2_sos(cutoff_hz: float, rate_hz: float) -> np.ndarray:
     return sos
 
 
-def _lfilter_zi(b: np.ndarray, a: np.ndarray) -> np.ndarray:
+def lfilter_zi(b: np.ndarray, a: np.ndarray) -> np.ndarray:
     """The steady state of a direct-form-II-transposed filter (b, a; a[0] ≠ 0) for a unit
     step: ``scipy.signal.lfilter_zi``, by numpy's solver."""
     b, a = np.atleast_1d(np.asarray(b, float)), np.atleast_1d(np.asarray(a, float))
@@ -113,7 +120,7 @@ def sos_initial_state(sos: np.ndarray) -> np.ndarray:
     scale = 1.0
     for s in range(len(sos)):
         b, a = sos[s, :3], sos[s, 3:]
-        zi[s] = scale * _lfilter_zi(b, a)
+        zi[s] = scale * lfilter_zi(b, a)
         scale *= b.sum() / a.sum()
     return zi
 
@@ -202,3 +209,110 @@ def welch(x: np.ndarray, rate_hz: float, nperseg: int) -> tuple[np.ndarray, np.n
     psd = acc / segments / (rate_hz * (win * win).sum())
     psd[1:-1 if m % 2 == 0 else None] *= 2
     return np.fft.rfftfreq(m, 1.0 / rate_hz), psd
+
+
+def tustin(num: list[float], den: list[float], dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) of the continuous transfer function num(p)/den(p) (highest power first, proper)
+    discretised by the bilinear (Tustin) transform for the sample period ``dt``:
+    ``scipy.signal.cont2discrete((num, den), dt, method="bilinear")``'s (b, a), raveled, to the
+    bit — its operations in its order (normalised by den[0]; controller canonical state
+    space; I ∓ A·dt/2 solved; the numerator from the poles of A − BC)."""
+    from scipy import linalg  # (what numba's BLAS support imports: no new import here)
+
+    # normalize: by den's first non-zero coefficient; numerator columns ≤ 1e-14 dropped
+    d = np.atleast_1d(np.asarray(den, dtype=float))
+    d = d[np.flatnonzero(d != 0.0)[0]:] if np.any(d != 0.0) else d
+    nm = np.atleast_2d(np.asarray(num, dtype=float))
+    nm, d = nm / d[0], d / d[0]
+    lead = 0
+    while lead < nm.shape[1] - 1 and np.all(np.abs(nm[:, lead]) <= 1e-14):
+        lead += 1
+    nm = nm[:, lead:]
+    k = len(d)
+    if nm.shape[1] > k or k < 2:
+        raise ValueError("the transfer function must be proper, of order 1 or more")
+    # tf2ss: controller canonical form
+    nm = np.hstack((np.zeros((nm.shape[0], k - nm.shape[1])), nm))
+    a_c = np.r_[-np.array([d[1:]]), np.eye(k - 2, k - 1)]
+    b_c = np.eye(k - 1, 1)
+    c_c = nm[:, 1:] - np.outer(nm[:, 0], d[1:])
+    d_c = np.atleast_2d(nm[:, 0]).reshape((c_c.shape[0], b_c.shape[1]))
+    # the generalised bilinear transform, α = 1/2
+    alpha = 0.5
+    ima = np.eye(a_c.shape[0]) - alpha * dt * a_c
+    ad = linalg.solve(ima, np.eye(a_c.shape[0]) + (1.0 - alpha) * dt * a_c)
+    bd = linalg.solve(ima, dt * b_c)
+    cd = linalg.solve(ima.transpose(), c_c.transpose()).transpose()
+    dd = d_c + alpha * np.dot(c_c, bd)
+    # ss2tf: the denominator from A's eigenvalues, the numerator from A − BC's
+    a_z = np.poly(ad)
+    b_z = np.poly(ad - np.dot(bd[:, 0:1], np.atleast_2d(cd[0, :]))) + (dd[0, 0:1] - 1) * a_z
+    return np.ravel(b_z), np.ravel(a_z)
+
+
+def _normalised(b: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """b and a padded with zeros to one length and divided by a[0] (lfilter's C code)."""
+    b, a = np.atleast_1d(np.asarray(b, float)), np.atleast_1d(np.asarray(a, float))
+    if b.ndim != 1 or a.ndim != 1 or not len(a) or not len(b) or a[0] == 0.0:
+        raise ValueError("b and a must be non-empty 1-D, a[0] ≠ 0")
+    n = max(len(a), len(b))
+    b = np.concatenate((b, np.zeros(n - len(b))))
+    a = np.concatenate((a, np.zeros(n - len(a))))
+    return b / a[0], a / a[0]
+
+
+@njit(cache=True, nogil=True)
+def _lfilter_kernel(b, a, x, zi, out):
+    """``out`` (N×C, may be ``x``) ← the filter (b, a: one length L, a[0] = 1) down each column
+    of ``x``, the state ``zi`` ((L−1)×C) carried and left as it ends: scipy's lfilter C code
+    (direct form II transposed), its operations in its order."""
+    n, c = x.shape
+    m = b.shape[0]
+    for j in range(c):
+        for i in range(n):
+            xn = x[i, j]
+            if m > 1:
+                yn = zi[0, j] + b[0] * xn
+                for k in range(m - 2):
+                    zi[k, j] = zi[k + 1, j] + xn * b[k + 1] - yn * a[k + 1]
+                zi[m - 2, j] = xn * b[m - 1] - yn * a[m - 1]
+            else:
+                yn = xn * b[0]
+            out[i, j] = yn
+
+
+def lfilter(b: np.ndarray, a: np.ndarray, x: np.ndarray, zi: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(y, final state): the filter (b, a) down ``x`` (N, or N×C along its rows) from the state
+    ``zi`` (L−1, or (L−1)×C; L = max(len(b), len(a)); not changed): ``scipy.signal.lfilter(b,
+    a, x, axis=0, zi=zi)`` to the bit (y C-contiguous)."""
+    b, a = _normalised(b, a)
+    x = np.asarray(x, float)
+    flat = x.ndim == 1
+    x2 = x[:, None] if flat else x
+    state = np.array(zi, dtype=float, order="C").reshape(len(b) - 1, x2.shape[1])
+    y = np.empty(x2.shape)
+    _lfilter_kernel(b, a, x2, state, y)
+    return (y[:, 0], state[:, 0]) if flat else (y, state)
+
+
+def lfilter_reference(b: np.ndarray, a: np.ndarray, x: np.ndarray, zi: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`lfilter` as the difference equations read, a sample at a time over all columns
+    (plain numpy): its twin, kept for the test that they agree."""
+    b, a = _normalised(b, a)
+    x = np.asarray(x, float)
+    state = np.array(zi, dtype=float)
+    y = np.empty(x.shape)
+    m = len(b)
+    for i in range(len(x)):
+        v = np.array(x[i], dtype=float)
+        if m == 1:
+            y[i] = v * b[0]
+            continue
+        w = state[0] + b[0] * v
+        for k in range(m - 2):
+            state[k] = state[k + 1] + v * b[k + 1] - w * a[k + 1]
+        state[m - 2] = v * b[m - 1] - w * a[m - 1]
+        y[i] = w
+    return y, state

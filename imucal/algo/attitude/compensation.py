@@ -11,8 +11,9 @@ accelerometer's noise:
               the bounded offset 6aT²; the thesis neglects the "+3" for large T and calls it
               third-order astatism)
 F is discretised by the bilinear (Tustin) transform, which keeps the zeros of 1 − F at p = 0
-on z = 1, and run with ``scipy.signal.lfilter``. ``compensate`` is the scheme on any angle
-series; ``compensation`` applies it to the tilt error vector of the gyro channel (valid at any
+on z = 1, and run as ``scipy.signal.lfilter`` runs it (both by :mod:`imucal.algo.iir`, to the
+bit: scipy.signal costs ≈ 75 MB of imports, issue 19 item 5). ``compensate`` is the scheme on
+any angle series; ``compensation`` applies it to the tilt error vector of the gyro channel (valid at any
 attitude), ``compensation_euler`` to roll and pitch as the thesis writes it. Yaw is the gyro's
 (no reference in 6 axes).
 """
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from imucal.algo import iir
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
 from imucal.algo.attitude.gyro_integration import strapdown
@@ -28,9 +30,8 @@ from imucal.algo.attitude.tilt import initial_attitude, tilt_angles
 
 
 def filter_coefficients(order: int, time_constant: float, dt: float):
-    """Discrete (b, a) of F(p) for the sample period dt."""
-    from scipy import signal  # ≈ 1 s to import: only for this method (issue 19 item 3)
-
+    """Discrete (b, a) of F(p) for the sample period dt (``scipy.signal.cont2discrete``'s
+    bilinear transform: :func:`imucal.algo.iir.tustin`)."""
     t = float(time_constant)
     if t <= 0:
         raise ValueError("time constant must be positive")
@@ -40,20 +41,17 @@ def filter_coefficients(order: int, time_constant: float, dt: float):
         num, den = [3 * t, 1.0], [t**3, 3 * t**2, 3 * t, 1.0]
     else:
         raise ValueError("order must be 1 or 3")
-    b, a, _ = signal.cont2discrete((num, den), dt, method="bilinear")
-    return np.ravel(b), np.ravel(a)
+    return iir.tustin(num, den, dt)
 
 
 def compensate(x_gyro: np.ndarray, x_acc: np.ndarray, dt: float, order: int,
                time_constant: float) -> np.ndarray:
     """x̂ = x_gyro − F·(x_gyro − x_acc) for angle series (radians; differences wrapped)."""
-    from scipy import signal
-
     b, a = filter_coefficients(order, time_constant, dt)
     # the difference, wrapped to (−π, π] and then made continuous across ±π crossings
     e = np.unwrap(np.angle(np.exp(1j * (np.asarray(x_gyro) - np.asarray(x_acc)))))
-    zi = signal.lfilter_zi(b, a) * e[0]
-    fe, _ = signal.lfilter(b, a, e, zi=zi)
+    zi = iir.lfilter_zi(b, a) * e[0]
+    fe, _ = iir.lfilter(b, a, e, zi)
     return x_gyro - fe
 
 
@@ -65,14 +63,12 @@ def compensation_euler(gyro, accel, t, rate_hz: float, order: int = 3,
     own angles (the wrapped differences unwrapped across the blocks, the filter's state carried
     on): the whole-array result to the bit with a block's temporaries (issue 19 item 5;
     tests/test_memory.py)."""
-    from scipy import signal
-
     q_g = strapdown(gyro, t, initial_attitude(accel, rate_hz), bias=bias)
     roll_g, pitch_g, yaw_g = quat.to_euler(q_g)
     del q_g
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / rate_hz
     b, a = filter_coefficients(order, time_constant, dt)
-    zi_0 = signal.lfilter_zi(b, a)
+    zi_0 = iir.lfilter_zi(b, a)
     angles = (roll_g, pitch_g)
     unwrap = (quat.Unwrap(), quat.Unwrap())
     zi: list[np.ndarray | None] = [None, None]
@@ -81,9 +77,10 @@ def compensation_euler(gyro, accel, t, rate_hz: float, order: int = 3,
         for c, x_acc in enumerate(tilt_angles(accel[s:e])):
             x = angles[c][s:e]
             d = unwrap[c].next(np.angle(np.exp(1j * (x - x_acc))))
-            if zi[c] is None:
-                zi[c] = zi_0 * d[0]
-            fe, zi[c] = signal.lfilter(b, a, d, zi=zi[c])
+            state = zi[c]
+            if state is None:
+                state = zi_0 * d[0]
+            fe, zi[c] = iir.lfilter(b, a, d, state)
             x -= fe  # into the gyro channel's angle: x̂ = x_gyro − F·(x_gyro − x_acc)
     return quat.from_euler(roll_g, pitch_g, yaw_g)
 
@@ -102,8 +99,6 @@ def compensation(gyro, accel, t, rate_hz: float, order: int = 3,
     strapdown). ε, its filtering (the filter's state carried from block to block) and the
     correction in place go a block of rows at a time: the whole-array result to the bit
     without ε's and F·ε's N×2 arrays (memory, issue 19 item 5; tests/test_memory.py)."""
-    from scipy import signal
-
     q_g = strapdown(gyro, t, initial_attitude(accel, rate_hz), bias=bias)
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / rate_hz
     b, a = filter_coefficients(order, time_constant, dt)
@@ -112,7 +107,7 @@ def compensation(gyro, accel, t, rate_hz: float, order: int = 3,
         e = min(len(q_g), s + quat.BLOCK)
         eps = kernels.tilt_error(q_g[s:e], np.ascontiguousarray(accel[s:e], float))
         if zi is None:
-            zi = signal.lfilter_zi(b, a)[:, None] * eps[0][None, :]
-        corr, zi = signal.lfilter(b, a, eps, axis=0, zi=zi)
+            zi = iir.lfilter_zi(b, a)[:, None] * eps[0][None, :]
+        corr, zi = iir.lfilter(b, a, eps, zi)
         q_g[s:e] = kernels.world_correct(np.ascontiguousarray(corr), q_g[s:e])
     return q_g

@@ -716,7 +716,7 @@ def _decimate(x: np.ndarray, r: int, passes: int = 4) -> np.ndarray:
         return x
     h = r // 2
     # laid out column-major: not C-contiguous, as the strided rows of decimate_whole are not
-    # (scipy's welch takes another path for a C-contiguous input, whose sums round otherwise)
+    # (the PSD's segment means, iir.welch, add in another order for a C-contiguous input)
     out = np.empty((x.shape[1], len(range(0, len(x), r)))).T
     for c in range(x.shape[1]):
         y = x[:, c]
