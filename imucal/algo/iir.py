@@ -1,7 +1,10 @@
-"""The few pieces of ``scipy.signal`` the attitude methods use, in numpy and one numba kernel:
-importing ``scipy.signal`` costs ≈ 75 MB of resident memory (it imports scipy.stats, optimize,
-interpolate, …) and ≈ 0.7–0.9 s, which ``fuse --method smoother`` paid for a second-order
-low-pass and a PSD (issue 19 items 3 and 5).
+"""The few pieces of ``scipy.signal`` the attitude methods use, in numpy and numba kernels:
+importing ``scipy.signal`` costs ≈ 75 MB of resident memory alone (it imports scipy.stats,
+optimize, interpolate, …), ≈ 45 MB beyond what numba loads anyway (scipy.linalg), and ≈ 1 s
+of CPU, which ``fuse --method smoother``, ``quaternion`` and ``compensation`` paid for a
+second-order low-pass, a PSD and a third-order filter (issue 19 items 3 and 5; measured: the
+smoother's peak on 3.57 M samples 709 → 643 MB with the saturation flags fuse drops,
+bench/bench_memory.py).
 
 - :func:`butter2_sos`, :func:`butter2_ba`: the second-order Butterworth low-pass, digital, by
   the bilinear transform of the analogue prototype (poles −exp(±iπ/4), pre-warped cut-off),
