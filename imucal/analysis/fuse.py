@@ -370,12 +370,33 @@ def input_warnings(data: ImuData, s: FuseSettings) -> list[str]:
     return out
 
 
+def dead_accelerometer_error(data: ImuData) -> str | None:
+    """Why no method can find an attitude: the accelerometer reads the same value on every
+    sample (an MPU-6050 left asleep reads 0, so do an unpowered chip and a stuck I2C bus; a
+    calibration makes that constant another). With no gravity direction the tilt filters
+    return a level attitude that was never measured and the quaternion filter and the smoother
+    divide by its zero norm (tester10's T10-8), so every method is refused here, once. None when
+    it varies (or there are too few samples to tell)."""
+    a = data.accel
+    if len(a) < 10 or np.ptp(a, axis=0).any():
+        return None
+    value = ", ".join(f"{v:.4g}" for v in a[0])
+    return (f"{data.shown}: the accelerometer reads the same value on every sample ({value} "
+            "m/s²): it is not measuring (an MPU-6050 left asleep, as it powers up, reads 0; so "
+            "does a sensor unpowered or on a stuck I2C bus), and without gravity no method has "
+            "an attitude to find; wake the sensor (write 0 to PWR_MGMT_1), check the wiring and "
+            "record again")
+
+
 def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
           bias_rows: np.ndarray | None = None) -> FuseResult:
     """:func:`fuse`, the simple methods as plain Python up to ``plain_rows`` samples."""
     if not isinstance(s, FUSE_TYPES):
         raise ImucalError(f"fuse settings must be one of {', '.join(t.__name__ for t in FUSE_TYPES)}"
                           f", not {type(s).__name__}")
+    dead = dead_accelerometer_error(data)
+    if dead is not None:
+        raise ImucalError(dead)
     g, a, t, fs = data.gyro, data.accel, data.t, data.rate_hz
     if len(data.gaps) and s.method in ("vqf", "vqf-offline", "smoother", "compensation"):
         notes = [f"{data.dropped} dropped samples{STEPPED_OVER}"]
