@@ -383,6 +383,27 @@ def test_import_into_a_pipe_is_a_session_and_json_beside_it_is_refused(tmp_path)
     assert "--json" in err
 
 
+@pytest.mark.parametrize("args", [
+    ("fuse", "flight.mcap", "-o"), ("calibrate", "six_position.mcap", "-o"),
+    ("drift", "static.mcap", "--kalibr"), ("tempcal", "static.mcap", "-o")])
+@pytest.mark.parametrize("into", ["pipe", "file", "named"])
+def test_an_output_on_stdout_beside_json_is_refused(tmp_path, args, into):
+    """tester10's T10-9: `fuse -o /dev/stdout --json | …` gave the attitude CSV then the JSON
+    object on one stream (calibrate: two JSON documents; drift: Kalibr YAML then JSON), and with
+    stdout a file the JSON was lost, exit 0. The file named both as the output and as stdout's
+    redirection (`-o mix.out --json > mix.out`) is the same stream."""
+    command, session, option = args
+    mix = tmp_path / "mix.out"
+    with open(mix, "wb") as f:
+        out = ("/dev/stdout" if into != "named" else str(mix))
+        proc = _imucal(command, str(SAMPLES / session), option, out, "--json",
+                       stdout=subprocess.PIPE if into == "pipe" else f)
+    err = proc.stderr.decode().strip()
+    assert proc.returncode == 2 and err.count("\n") == 0, err
+    assert f"{option} {out} and --json would both write to the standard output" in err, err
+    assert proc.stdout in (None, b"") and mix.read_bytes() == b""
+
+
 # ----------------------------------------------------------------------- restoring
 def _bodies(data: bytes) -> dict[str, bytes]:
     out = {}

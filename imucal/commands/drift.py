@@ -83,7 +83,7 @@ def drift_cmd(
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.output import atomic_output, check_outputs
 
-    check_outputs({"--kalibr": kalibr}, [session, calibration], force=force)
+    check_outputs({"--kalibr": kalibr}, [session, calibration], force=force, json=json_out)
     settings = DriftSettings(clip=ClipSettings(window, clip, basic.value), tau_spacing=tau.value,
                              bandwidth_hz=bandwidth_hz, dlpf_cfg=dlpf)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,

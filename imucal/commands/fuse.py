@@ -146,7 +146,7 @@ def fuse_cmd(
     from imucal.io.output import ATTITUDE_CSV, atomic_output, check_outputs
 
     check_outputs({"-o": output}, [session, reference, calibration],
-                  writes={"-o": ATTITUDE_CSV}, force=force)
+                  writes={"-o": ATTITUDE_CSV}, force=force, json=json_out)
     _refuse_inapplicable(method.value, gain=gain, order=order, time_constant=time_constant,
                          form=form, tau=tau, kinematics=kinematics)
     settings = fuse_settings(method.value, gain=gain, order=order, time_constant_s=time_constant,

@@ -58,13 +58,9 @@ def import_cmd(
     from imucal.io.output import atomic_output, check_outputs, refuse_existing
     from imucal.logs.import_session import changes_text, import_log
 
-    check_outputs({"-o": output}, [log], sessions=True)  # before the log is read: the error is the only line
+    # before the log is read: the error is the only line
+    check_outputs({"-o": output}, [log], sessions=True, json=json_out)
     refuse_existing("-o", output, force)
-    from imucal.io.output import is_own_stdout
-
-    if json_out and is_own_stdout(output):
-        raise ImucalError("-o /dev/stdout and --json would both write to the standard output; "
-                          "drop --json (the summary goes to stderr) or give -o a file name")
     data = load_input(log, imu=imu, topic=topic)
     if data.log_info is None:
         raise ImucalError(f"{log} is not a flight log (.ulg, .bin, ROS 2 bag): sessions and "

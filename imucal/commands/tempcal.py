@@ -122,7 +122,7 @@ def tempcal_cmd(
     # -o may name the --calibration file it extends (read first, replaced atomically: imucal
     # wrote it, so no --force is needed)
     check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4}, [session],
-                  force=force)
+                  force=force, json=json_out)
     check_calibration_suffix("-o", output)
     settings = TempcalSettings(order=order, max_order=EXPORT_MAX_ORDER if exporting else 5,
                                bin_width_c=bin_width, min_span_c=min_span,

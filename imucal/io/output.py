@@ -268,7 +268,7 @@ def _writable_special(path: Path, mode: int) -> bool:
 def check_outputs(outputs: Mapping[str, str | Path | None],
                   inputs: Iterable[str | Path | None], *, folders: bool = True,
                   sessions: bool = False, writes: Mapping[str, str] | None = None,
-                  force: bool = False) -> None:
+                  force: bool = False, json: bool = False) -> None:
     """Refuse outputs that are inputs, or that are each other (``outputs``: option name → path;
     ``None`` entries are skipped), inputs and outputs that are not regular files (an output may
     be /dev/null or the process's standard output), an output that would replace a recording (a
@@ -279,10 +279,19 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
     wrote the file, any other non-empty file imucal did not write (:func:`imucal_wrote`)
     unless ``force`` (the command's --force), and — with ``folders`` — outputs whose folder
     does not exist
-    (:func:`check_output_folders`). Called before any input is read, so the error is the only
-    thing printed. Raises ImucalError naming the problem and the fix."""
+    (:func:`check_output_folders`). ``json``: the command prints its --json object on the
+    standard output, so an output that is the standard output (``-o /dev/stdout``, or the file
+    stdout is redirected to) is refused: the two would share one stream (docs/conventions.md
+    §3: --json prints exactly one JSON object and nothing else; tester10's T10-9). Called
+    before any input is read, so the error is the only thing printed. Raises ImucalError
+    naming the problem and the fix."""
     ins = [Path(p) for p in inputs if p is not None]
     outs = [(name, Path(p)) for name, p in outputs.items() if p is not None]
+    for name, out in outs if json else []:
+        if is_own_stdout(out):
+            raise ImucalError(f"{name} {out} and --json would both write to the standard "
+                              f"output: give {name} a file name, or drop --json (nothing was "
+                              "written)")
     for inp in ins:
         check_input_file(inp)
     for name, out in outs:
