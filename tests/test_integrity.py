@@ -456,3 +456,39 @@ def test_a_capture_closed_cleanly_carries_the_data_section_crc(tmp_path):
     s = read_session(out, check_blocks=True)
     assert not s.truncated and s.samples == 200
     assert [m for m in _bodies(data)] == [ss.CONFIG_METADATA, ss.COUNTER_METADATA]
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_a_zero_crc_in_an_imucal_chunk_is_damage_not_no_crc(tmp_path, closed):
+    """tester10's T10-3: MCAP lets a writer put 0 for "no CRC computed", but imucal's writer
+    always computes it, so in a session imucal wrote a chunk whose CRC field reads 0 is damaged.
+    Its CRC field zeroed and a bit flipped in its samples: the damaged value came back as a
+    sample, in a file cut short (no footer, so no data-section CRC) with only the not-closed
+    warning, and in a closed file (the summary's fast path; the data-section CRC is checked by
+    info and repair only) with no warning at all."""
+    path = tmp_path / "nc.mcap"
+    run_here("simulate", "static", "-o", path, "--duration", "30", "--seed", "2",
+             "--compression", "none")
+    data = bytearray(path.read_bytes())
+    recs = _records(bytes(data))
+    chunks = [(a, b) for op, a, b in recs if op == mr.OP_CHUNK]
+    a, b = chunks[3]  # samples (chunks[4] holds ground truth); 10,440 bytes each
+    assert b - a == chunks[5][1] - chunks[5][0] == 10440
+    data[a + 9 + 24 : a + 9 + 28] = bytes(4)  # start, end, size (u64 each), then the CRC
+    data[b - 100] ^= 0x10  # inside the chunk's last message: a sample's value
+    cut = len(data) if closed else next(e for op, s, e in recs if s >= chunks[5][1])
+    bad = tmp_path / "cut.mcap"
+    bad.write_bytes(bytes(data[:cut]))
+    good = tmp_path / "good.mcap"
+    good.write_bytes(path.read_bytes()[:cut])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        s = read_session(bad)
+    words = " ".join(str(w.message) for w in caught)
+    assert "CRC" in words, words
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # not closed, when cut
+        ref = read_session(good)
+    keep = np.isin(ref.counter, s.counter)
+    assert s.samples < ref.samples
+    np.testing.assert_array_equal(s.raw, ref.raw[keep])

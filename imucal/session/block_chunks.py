@@ -313,7 +313,8 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
                       kinds: dict[int, BlockKind], out: dict[int, dict[str, np.ndarray]],
                       bufs: Buffers, check_crc: bool = True,
                       spans: list[tuple[int, int, int, bool]] | None = None,
-                      expect: Expected | None = None) -> list[int] | None:
+                      expect: Expected | None = None, by_imucal: bool = False
+                      ) -> list[int] | None:
     """Read the chunks of ``group`` (consecutive in the file, each followed by its message
     index, of one ``compression``) into ``out`` (channel id → the output fields, each chunk's
     ``n`` rows from its ``start``); returns each chunk's message sequence number, or None when
@@ -322,7 +323,8 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
     first row, the row after its last, whether the device counter steps only forward in
     them: :func:`model.counter_steps_forward`, checked here on the worker thread).
     ``expect``: the table's :class:`Expected` (``group.at`` the group's first row in it), made
-    here for the group without one."""
+    here for the group without one. ``by_imucal``: the file's header names imucal, whose writer
+    always computes the CRC, so a CRC of 0 (MCAP's "not computed") is checked too."""
     t = group.rows
     if expect is None or expect.compression != compression:
         expect, a, b = Expected(t, compression), 0, len(t)
@@ -372,7 +374,7 @@ def read_block_chunks(src: mr.PreadFile, group: Group, compression: str,
                     return None
                 if got.ctypes.data != slot.ctypes.data:
                     slot[:] = got
-            if check_crc and crcs[i] and mr.crc32(slot) != crcs[i]:
+            if check_crc and (crcs[i] or by_imucal) and mr.crc32(slot) != crcs[i]:
                 return None
         c0 = int(cid[i0])
         n0, start0 = int(group.n[i0]), int(group.start[i0])

@@ -920,7 +920,8 @@ class _Reader:
                     data = mr.decompress_into(ch.data, "lz4", size, np.empty(size, np.uint8))
                 except ValueError:
                     data = b""
-                if len(data) == size and _CHECK_CRC and ch.crc and mr.crc32(data) == ch.crc:
+                if len(data) == size and _CHECK_CRC and (ch.crc or self.by_imucal) \
+                        and mr.crc32(data) == ch.crc:
                     checksum_only = "an LZ4 block's own checksum is damaged"
                 else:
                     raise _Corrupt("chunk fails its CRC check (an LZ4 block fails its "
@@ -937,7 +938,9 @@ class _Reader:
                                ) from None
             if len(data) != size:
                 raise _Corrupt("chunk fails its CRC check (it is shorter than it declares)")
-            if _CHECK_CRC and ch.crc and mr.crc32(data) != ch.crc:
+            # MCAP's CRC 0 is "not computed", but imucal's writer always computes it: in a
+            # session imucal wrote, 0 is a damaged field, checked like any (tester10's T10-3)
+            if _CHECK_CRC and (ch.crc or self.by_imucal) and mr.crc32(data) != ch.crc:
                 raise _Corrupt("chunk fails its CRC check")
         except _Corrupt as why:
             if ch.compression != "lz4" or specs is None:
@@ -1223,7 +1226,8 @@ class _Reader:
                 while not stop.is_set() and (g := next(taken)) < len(work):
                     idx, group = work[g]
                     got = bc.read_block_chunks(self.buf, group, self.index_compression, kinds,
-                                               out, bufs, _CHECK_CRC, spans, expect)
+                                               out, bufs, _CHECK_CRC, spans, expect,
+                                               self.by_imucal)
                     if got is None:
                         stop.set()
                         return False
