@@ -41,8 +41,33 @@ def test_a_whole_still_recording_has_no_note():
 def test_the_px4_log_of_the_finding(tmp_path):
     proc = run_here("report", PX4, "-o", tmp_path / "ulg.html")
     assert "note: no drift and noise section" in proc.stdout and "--window 29" in proc.stdout
+    # tester10's T10-5: report has no --window; the note says whose option it is
+    assert f"(the option named is imucal drift's: `imucal drift {PX4} --window …`)" \
+        in proc.stdout
     html = (tmp_path / "ulg.html").read_text()
     assert "Not computed" in html and "665 gaps" in html
+    assert "the option named is imucal drift&#x27;s" in html
+
+
+def test_a_still_recording_with_one_pose_gets_no_advice_to_record_poses():
+    """tester10's T10-5 addendum: a still recording (its one pose annotation made the report
+    try a calibration) was told to record six poses and given --min-poses, which report lacks."""
+    raw = load_imu(ROOT / "sample_logs" / "static.mcap")
+    assert len(raw.poses) == 1
+    c = analyse(raw)
+    assert c.calibration is None and c.drift is not None
+    assert c.calibration_note == ("a still recording in one orientation: no poses to calibrate "
+                                  "(its drift and noise are analysed)")
+
+
+def test_calibrate_options_in_a_report_note_are_named_as_calibrate_s():
+    from imucal.analysis.report_plan import try_calibrate
+
+    raw = load_imu(ROOT / "sample_logs" / "static.mcap")
+    found, note = try_calibrate(raw)
+    assert found is None and note is not None and "--min-poses" in note
+    assert note.endswith("(the option named is imucal calibrate's: `imucal calibrate "
+                         f"{raw.shown} --min-poses …`)"), note
 
 
 def test_an_unresolved_noise_term_is_its_upper_bound_in_the_report(tmp_path):

@@ -121,6 +121,11 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
         # (not for a still recording's table: it shows no attitude whatever the calibration)
         step("calibrating")
         content.calibration, content.calibration_note = try_calibrate(raw, calibration_settings)
+        if content.calibration is None and still >= STILL_FRACTION and len(raw.poses) <= 1:
+            # tried for its pose annotation; the refusal's advice (record six poses) is not
+            # for a drift recording (tester10's T10-5 addendum)
+            content.calibration_note = ("a still recording in one orientation: no poses to "
+                                        "calibrate (its drift and noise are analysed)")
     if still >= STILL_FRACTION and raw.n < DRIFT_MIN_SAMPLES and not table_only:
         content.drift_note = (f"{raw.n:,} samples, under the {DRIFT_MIN_SAMPLES:,} the report "
                               "analyses drift and noise on; record longer")
@@ -163,7 +168,23 @@ def _drift_refusal(why: str, raw: ImuData) -> str:
     any, and ``imucal drift`` for the fix its words name."""
     gaps = len(raw.gaps)
     where = f" ({gaps:,} gaps in {raw.n:,} samples)" if gaps else ""
-    return f"imucal drift refuses this recording{where}: {why}"
+    return f"imucal drift refuses this recording{where}: {options_of('drift', why, raw)}"
+
+
+def options_of(command: str, why: str, data: ImuData) -> str:
+    """Another command's refusal as a report note: the options its fix names (``--window``,
+    ``--min-poses``) are that command's, which ``report`` does not take, so the note says so
+    and how to run it (tester10's T10-5: "give --window 29 or less" under `report`, which
+    has no --window)."""
+    import re
+    import shlex
+
+    opts = list(dict.fromkeys(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", why)))
+    if not opts:
+        return why
+    which = "the option named is" if len(opts) == 1 else "the options named are"
+    return (f"{why} ({which} imucal {command}'s: `imucal {command} "
+            f"{shlex.quote(data.shown)} {' '.join(opts)} …`)")
 
 
 def still_fraction_of_counts(counts: SessionCounts) -> float:
@@ -213,7 +234,7 @@ def try_calibrate(data: ImuData, settings: CalibrationSettings | None = None,
             warnings.simplefilter("ignore")
             return calibrate(data, settings or DEFAULT_CALIBRATION), None
     except ImucalError as exc:
-        return None, str(exc)
+        return None, options_of("calibrate", str(exc), data)
 
 
 def try_calibrate_accel(data: ImuData, settings: CalibrationSettings | None = None
