@@ -41,9 +41,22 @@ def test_the_magics_are_the_readers_own():
     from imucal.logs import dataflash, ulog
     from imucal.session import records
 
-    assert file_magic.ULOG_MAGIC == ulog.MAGIC
+    assert file_magic.ULOG_MAGIC is ulog.MAGIC  # written once: the readers take it from there
+    assert file_magic.MCAP_MAGIC is records.MAGIC
     assert file_magic.DATAFLASH_MAGIC == dataflash.HEAD + b"\x80"
-    assert file_magic.MCAP_MAGIC == records.MAGIC
+
+
+def test_the_magics_module_stays_light():
+    """Detecting a file by its content imports none of the readers it chooses between (the
+    session store, the log readers): they import their magic from it, not it from them."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import imucal.io.file_magic; "
+            "print(sorted(m for m in sys.modules if m.startswith('imucal')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT).stdout
+    assert eval(out) == ["imucal", "imucal.errors", "imucal.io", "imucal.io.file_magic"]
 
 
 @needs_data

@@ -15,7 +15,7 @@ ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_MAGIC = b"\xa3\x95\x80"
 """ArduPilot DataFlash: the log opens with an FMT record (head A3 95, type 0x80)."""
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-"""MCAP's opening magic (imucal.session.records.MAGIC)."""
+"""MCAP's opening magic (imucal.session.records.MAGIC is this one)."""
 
 _HEAD_BYTES = 4096
 """Bytes read to judge a file: magics are at its start; text is judged on this much."""

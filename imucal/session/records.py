@@ -14,7 +14,11 @@ import zlib as _zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-MAGIC = b"\x89MCAP0\r\n"
+from imucal.io.file_magic import MCAP_MAGIC
+
+MAGIC = MCAP_MAGIC
+"""MCAP's opening (and closing) magic: imucal.io.file_magic.MCAP_MAGIC, which input detection
+reads without importing the session package."""
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
