@@ -180,3 +180,135 @@ def test_text_that_is_no_csv_under_a_log_suffix_is_named_text(tmp_path, name, ne
     proc = run_here("info", str(f), check=False)
     assert_one_line_error(proc, needle)
     assert "copy the whole log again" not in proc.stderr and proc.returncode == 2
+
+
+# ------------------------------------------------------------------ ROS bags by their content
+_N_BAG = 300
+_T0_NS = 1_700_000_000 * 10**9
+
+
+def _bag_truth():
+    rng = np.random.default_rng(11)
+    t = _T0_NS + np.arange(_N_BAG) * 5_000_000  # 200 Hz
+    return t, rng.normal(0, 0.1, (_N_BAG, 3)) + [0, 0, 9.81], rng.normal(0, 0.01, (_N_BAG, 3))
+
+
+def _write_ros1(path: Path, t, acc, gyr) -> None:
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ty = ts.types
+    imu, vec = ty["sensor_msgs/msg/Imu"], ty["geometry_msgs/msg/Vector3"]
+    with Writer(path) as w:
+        con = w.add_connection("/imu", imu.__msgtype__, typestore=ts)
+        for i, ti in enumerate(int(x) for x in t):
+            stamp = ty["builtin_interfaces/msg/Time"](sec=ti // 10**9, nanosec=ti % 10**9)
+            m = imu(header=ty["std_msgs/msg/Header"](seq=i, stamp=stamp, frame_id="imu"),
+                    orientation=ty["geometry_msgs/msg/Quaternion"](x=0, y=0, z=0, w=1),
+                    orientation_covariance=np.r_[-1.0, np.zeros(8)],
+                    angular_velocity=vec(x=gyr[i, 0], y=gyr[i, 1], z=gyr[i, 2]),
+                    angular_velocity_covariance=np.zeros(9),
+                    linear_acceleration=vec(x=acc[i, 0], y=acc[i, 1], z=acc[i, 2]),
+                    linear_acceleration_covariance=np.zeros(9))
+            w.write(con, ti, ts.serialize_ros1(m, imu.__msgtype__))
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory) -> dict[str, Path]:
+    """A ROS 1 bag, a ROS 2 bag's lone .db3 (no metadata.yaml beside it) and a ROS 2 bag's
+    .mcap, each of the same 300 samples (:func:`_bag_truth`), under their own names."""
+    from test_logs import _write_bag
+
+    out = tmp_path_factory.mktemp("bags")
+    t, acc, gyr = _bag_truth()
+    _write_ros1(out / "r1.bag", t, acc, gyr)
+    for storage in ("sqlite3", "mcap"):
+        _write_bag(out / storage, {"/imu/data": (t, acc, gyr)}, storage)
+    lone = out / "lone"
+    lone.mkdir()
+    shutil.copyfile(out / "sqlite3" / "sqlite3.db3", lone / "b.db3")
+    return {"ros1": out / "r1.bag", "sqlite": lone / "b.db3",
+            "mcap": out / "mcap" / "mcap.mcap"}
+
+
+@pytest.mark.parametrize(("src", "name"), [
+    ("ros1", "r1.dat"),    # was read as a CSV: "the columns are separated by tabs"
+    ("ros1", "r1.db3"),    # was "Expected metadata file '.' does not exist"
+    ("sqlite", "b.dat"),   # was a CSV "separated by spaces"
+    ("sqlite", "b.bag"),   # was opened as a ROS 1 bag
+    ("sqlite", "b.db3"),   # a lone .db3, no metadata.yaml: was "Expected metadata file"
+    ("mcap", "m.bag"),     # was opened as a ROS 1 bag ("UnicodeDecodeError")
+    ("mcap", "m.dat"),     # was "Unrecognized storage format '.dat'"
+])
+def test_a_bag_under_another_name_reads_as_itself(tmp_path, bags, src, name):
+    from imucal.io.load import input_kind, load_imu
+
+    renamed = tmp_path / name
+    shutil.copyfile(bags[src], renamed)
+    assert input_kind(renamed) == "rosbag"
+    d = load_imu(renamed)
+    t, acc, gyr = _bag_truth()
+    assert d.n == _N_BAG and d.rate_hz == pytest.approx(200)
+    assert np.array_equal(d.accel, acc) and np.array_equal(d.gyro, gyr)
+    assert np.allclose(d.t, (t - _T0_NS) * 1e-9, rtol=0, atol=1e-9)
+    proc = run_here("info", str(renamed), "--json")
+    assert proc.returncode == 0 and '"samples": 300' in proc.stdout
+
+
+@needs_data
+@pytest.mark.parametrize(("src", "name", "kind"), [
+    ("sample_log_small.ulg", "ulg_as.bag", "ulog"),
+    ("test.BIN", "bin_as.db3", "dataflash"),
+])
+def test_a_flight_log_under_a_bag_suffix_reads_as_itself(tmp_path, src, name, kind):
+    from imucal.io.load import input_kind, load_imu
+
+    renamed = tmp_path / name
+    shutil.copyfile(FLIGHT / src, renamed)
+    assert input_kind(renamed) == kind
+    _same(load_imu(renamed), load_imu(FLIGHT / src))
+
+
+def test_a_session_under_a_bag_suffix_reads_as_a_session(tmp_path):
+    from imucal.io.load import input_kind, load_imu
+
+    renamed = tmp_path / "st.bag"
+    shutil.copyfile(STATIC, renamed)
+    assert input_kind(renamed) == "session"
+    _same(load_imu(renamed), load_imu(STATIC))
+
+
+@pytest.mark.parametrize(("head", "name", "needles"), [
+    (b"#ROSBAG V2.0\n\x00\x00\x00garbage", "cut.dat",
+     ("cut.dat: not a readable ROS 1 bag", "`rosbag reindex` it")),
+    (b"SQLite format 3\x00" + bytes(84) + b"garbage", "bad.bag",
+     ("bad.bag: not a readable ROS 2 SQLite bag", "file is not a database",
+      "sqlite3 bad.bag .dump")),
+    (b"#ROSBAG V2.0\n\x00\x00\x00garbage", "cut.bag",
+     ("cut.bag: not a readable ROS 1 bag", "`rosbag reindex` it")),
+])
+def test_an_unreadable_bag_is_refused_in_one_line_by_its_content(tmp_path, head, name, needles):
+    """Named by what its first bytes say it is, whatever its suffix, and never by the link
+    the reader opened it through."""
+    f = tmp_path / name
+    f.write_bytes(head)
+    proc = run_here("info", str(f), check=False)
+    assert_one_line_error(proc, *needles)
+    assert "imucal-bag-" not in proc.stderr and proc.returncode == 2
+
+
+def test_the_bag_magics(tmp_path):
+    """The first bytes name the bag (a cut inside its magic leaves it to the suffix; text that
+    only begins like one is text), and a bag is a recording no output replaces."""
+    from imucal.io.file_magic import content_kind
+    from imucal.io.output import recording_kind
+
+    for i, (head, kind) in enumerate([(b"#ROSBAG V2.0\n\x00", "rosbag1"),
+                                      (b"SQLite format 3\x00\x10", "sqlite"),
+                                      (b"#ROSBAG V2.0 is not a header\n", "text"),
+                                      (b"#ROS", None)]):
+        f = tmp_path / f"{i}.csv"
+        f.write_bytes(head)
+        assert content_kind(f) == kind, head
+        assert (recording_kind(f) is not None) == (kind in ("rosbag1", "sqlite")), head

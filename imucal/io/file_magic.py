@@ -1,8 +1,8 @@
 """What a file is by its first bytes, whatever its name (docs/flight-logs.md, "how it is
-recognised"): a flight log's or an MCAP's magic, text (a CSV), or a compressed archive, which no
-reader takes. The suffix decides only when the content names no format (a log whose header is
-damaged, an empty file): a ``.ulg`` that opens with DataFlash's FMT record is read as DataFlash,
-a CSV saved as ``.bin`` as a CSV."""
+recognised"): a flight log's, a ROS bag's or an MCAP's magic, text (a CSV), or a compressed
+archive, which no reader takes. The suffix decides only when the content names no format (a log
+whose header is damaged, an empty file): a ``.ulg`` that opens with DataFlash's FMT record is
+read as DataFlash, a CSV saved as ``.bin`` as a CSV, a ROS 1 bag saved as ``.dat`` as a bag."""
 
 from __future__ import annotations
 
@@ -16,6 +16,13 @@ DATAFLASH_MAGIC = b"\xa3\x95\x80"
 """ArduPilot DataFlash: the log opens with an FMT record (head A3 95, type 0x80)."""
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 """MCAP's opening magic (imucal.session.records.MAGIC is this one)."""
+ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
+"""A ROS 1 bag's version line (format 2.0, the only one rosbags reads)."""
+SQLITE_MAGIC = b"SQLite format 3\x00"
+"""SQLite 3's database header: a ROS 2 bag's ``.db3`` storage."""
+_MAGICS = (ULOG_MAGIC, DATAFLASH_MAGIC, MCAP_MAGIC, ROSBAG1_MAGIC, SQLITE_MAGIC)
+BAG_STORAGE_SUFFIX = {"rosbag1": ".bag", "sqlite": ".db3", "mcap": ".mcap"}
+"""The suffix rosbags needs to open each bag storage (it chooses its reader by the name)."""
 
 _HEAD_BYTES = 4096
 """Bytes read to judge a file: magics are at its start; text is judged on this much."""
@@ -68,20 +75,20 @@ def is_text(b: bytes) -> bool:
 
 
 def content_kind(path: str | Path) -> str | None:
-    """"ulog", "dataflash", "mcap", "text", "compressed" by the file's first bytes; None when
-    they name none of them (empty, unreadable, a damaged header, another binary format, or
-    too short to hold a whole magic that they begin)."""
+    """"ulog", "dataflash", "mcap", "rosbag1" (a ROS 1 bag), "sqlite" (a ROS 2 bag's .db3),
+    "text", "compressed" by the file's first bytes; None when they name none of them (empty,
+    unreadable, a damaged header, another binary format, or too short to hold a whole magic
+    that they begin)."""
     b = head(path)
     if not b:
         return None
-    if any(len(b) < len(m) and m.startswith(b) for m in (ULOG_MAGIC, DATAFLASH_MAGIC, MCAP_MAGIC)):
+    if any(len(b) < len(m) and m.startswith(b) for m in _MAGICS):
         return None  # a file cut inside a magic: its suffix decides (and its reader says cut)
-    if b.startswith(ULOG_MAGIC):
-        return "ulog"
-    if b.startswith(DATAFLASH_MAGIC):
-        return "dataflash"
-    if b.startswith(MCAP_MAGIC):
-        return "mcap"
+    for magic, kind in ((ULOG_MAGIC, "ulog"), (DATAFLASH_MAGIC, "dataflash"),
+                        (MCAP_MAGIC, "mcap"), (ROSBAG1_MAGIC, "rosbag1"),
+                        (SQLITE_MAGIC, "sqlite")):
+        if b.startswith(magic):
+            return kind
     if compression(b) is not None:
         return "compressed"
     if is_text(b):

@@ -52,11 +52,9 @@ def same_file(a: str | Path, b: str | Path) -> bool:
     return False
 
 
-ROS_BAG_MAGIC = {
-    b"#ROSBAG V2.0": "a ROS 1 bag",
-    b"SQLite format 3\x00": "a ROS 2 bag's database (SQLite)",
-}
-"""The first bytes of the ROS bag files (a ROS 2 bag in MCAP is an MCAP session)."""
+ROS_BAG_KIND = {"rosbag1": "a ROS 1 bag", "sqlite": "a ROS 2 bag's database (SQLite)"}
+"""The ROS bag files by their content (imucal.io.file_magic.content_kind; a ROS 2 bag in MCAP
+is an MCAP session)."""
 
 
 def recording_kind(path: str | Path) -> str | None:
@@ -70,12 +68,9 @@ def recording_kind(path: str | Path) -> str | None:
                         ("an ArduPilot DataFlash log", dataflash.looks_like_dataflash)):
         if check(path):
             return kind
-    try:
-        with open(path, "rb") as f:
-            head = f.read(16)
-    except OSError:
-        return None
-    return next((kind for magic, kind in ROS_BAG_MAGIC.items() if head.startswith(magic)), None)
+    from imucal.io.file_magic import content_kind
+
+    return ROS_BAG_KIND.get(content_kind(path) or "")
 
 
 SAMPLES_CSV = "samples"

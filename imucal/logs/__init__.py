@@ -17,7 +17,8 @@ def log_kind(path: Path) -> str | None:
     """"ulog", "dataflash", "rosbag" or None (an imucal session, a CSV, anything else), by the
     file's content (imucal.io.file_magic); its suffix decides only when the content names no
     format (a damaged header, an empty file): a DataFlash log saved as ``.ulg`` is DataFlash, a
-    CSV or an MCAP saved as ``.ulg`` or ``.bin`` is not a flight log."""
+    ROS 1 bag or a ``.db3`` saved as ``.dat`` a bag, a CSV or an MCAP saved as ``.ulg``, ``.bin``
+    or ``.bag`` is not a flight log (an MCAP holding ROS Imu messages is a bag)."""
     from imucal.io.file_magic import content_kind
     from imucal.logs import rosbag
 
@@ -28,6 +29,8 @@ def log_kind(path: Path) -> str | None:
     content = content_kind(path)
     if content in ("ulog", "dataflash"):
         return content
+    if content in ("rosbag1", "sqlite"):  # a ROS 1 bag, a ROS 2 bag's .db3, under any name
+        return "rosbag"
     suffix = path.suffix.lower()
     if content is None:
         if suffix == ".ulg":

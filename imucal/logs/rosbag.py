@@ -10,6 +10,8 @@ the log's attitude reference.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TypedDict
 
@@ -21,11 +23,54 @@ from imucal.logs.common import LogImu, Source, SourceSelection, choose, describe
 IMU_TYPE = "sensor_msgs/msg/Imu"
 
 
+def storage_kind(path: Path) -> str | None:
+    """A bag file's storage by its content ("rosbag1", "sqlite", "mcap": the keys of
+    imucal.io.file_magic.BAG_STORAGE_SUFFIX), else by its suffix (a damaged header: the reader
+    then names the damage); None for a folder or a file that is neither."""
+    from imucal.io.file_magic import BAG_STORAGE_SUFFIX, content_kind
+
+    if not path.is_file():
+        return None
+    content = content_kind(path)
+    if content in BAG_STORAGE_SUFFIX:
+        return content
+    by_suffix = {suffix: kind for kind, suffix in BAG_STORAGE_SUFFIX.items()}
+    return by_suffix.get(path.suffix.lower())
+
+
 def bag_path(path: Path) -> Path:
-    """What rosbags opens: the bag directory (a .db3 file's folder), or the .mcap/.bag file."""
-    if path.is_file() and path.suffix.lower() == ".db3":
+    """What rosbags opens: the bag directory (a .db3 file's folder, when it holds the bag's
+    metadata.yaml), or the file."""
+    if storage_kind(path) == "sqlite" and path.suffix.lower() == ".db3" and \
+            (path.parent / "metadata.yaml").exists():
         return path.parent
     return path
+
+
+@contextmanager
+def openable(path: Path) -> Iterator[Path]:
+    """``path`` under the name rosbags opens it by: it picks its reader by the suffix (ROS 1
+    for ``.bag``, else ROS 2 by ``.db3`` / ``.mcap``), so a bag saved under another name (a
+    ROS 1 bag as ``.dat``, an MCAP as ``.bag``) is opened through a link named as its content
+    is (a copy where no link can be made), in a folder removed afterwards."""
+    import os
+    import shutil
+    import tempfile
+
+    from imucal.io.file_magic import BAG_STORAGE_SUFFIX
+
+    kind = storage_kind(path)
+    suffix = BAG_STORAGE_SUFFIX.get(kind or "")
+    if suffix is None or path.suffix == suffix:
+        yield path
+        return
+    with tempfile.TemporaryDirectory(prefix="imucal-bag-") as tmp:
+        named = Path(tmp) / (path.stem + suffix)
+        try:
+            os.symlink(path.resolve(), named)
+        except OSError:
+            shutil.copyfile(path, named)
+        yield named
 
 
 def is_bag_dir(path: Path) -> bool:
@@ -169,8 +214,10 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     bag = bag_path(path)
     notes: list[str] = []
     warns: list[str] = []
+    opened = bag
     try:
-        with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        with openable(bag) as opened, \
+                AnyReader([opened], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
             topics = sorted({c.topic for c in reader.connections})
             imu = sorted((c for c in reader.connections if c.msgtype == IMU_TYPE),
                          key=lambda c: c.topic)
@@ -210,11 +257,12 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                 sources.append(src)
                 streams[id(src)] = (t, d, base)
     except (AnyReaderError, OSError, ValueError, KeyError) as exc:
-        raise ImucalError(f"{name}: not a readable ROS bag ({type(exc).__name__}: {exc})"
-                          f"{_bag_fix(bag, str(exc))}") from None
+        said = _as_named(str(exc), opened, bag)
+        raise ImucalError(f"{name}: not a readable {_what(bag)} ({type(exc).__name__}: {said})"
+                          f"{_bag_fix(bag, said)}") from None
     except Exception as exc:  # noqa: BLE001 - rosbags' storage errors have no common base
-        raise ImucalError(f"{name}: the bag cannot be read ({type(exc).__name__}: {exc})"
-                          ) from None
+        raise ImucalError(f"{name}: the bag cannot be read ({type(exc).__name__}: "
+                          f"{_as_named(str(exc), opened, bag)})") from None
     src = choose([s for s in sources if id(s) in streams] or sources, sel, name, topics)
     if id(src) not in streams:
         raise ImucalError(f"{name}: no sensor_msgs/msg/Imu topic {sel.topic!r}")
@@ -236,6 +284,17 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                   t_base_ns=base)
 
 
+def _as_named(message: str, opened: Path, path: Path) -> str:
+    """The reader's words with the link it opened (:func:`openable`) named as the user's file."""
+    return message.replace(str(opened), str(path)) if opened != path else message
+
+
+def _what(path: Path) -> str:
+    """The bag as its content names it, for the refusal of one the reader cannot read."""
+    return {"rosbag1": "ROS 1 bag", "sqlite": "ROS 2 SQLite bag",
+            "mcap": "ROS 2 MCAP bag"}.get(storage_kind(path) or "", "ROS bag")
+
+
 SQLITE_DAMAGE = ("database disk image is malformed", "file is not a database",
                  "database or disk is full", "unable to open database")
 """SQLite's words for a damaged .db3 (a ROS 2 bag's storage)."""
@@ -248,7 +307,7 @@ def _bag_fix(path: Path, message: str) -> str:
     if any(w in message for w in SQLITE_DAMAGE):
         dbs = sorted(path.glob("*.db3")) if path.is_dir() else [path]
         db = dbs[0].name if dbs else "BAG.db3"
-        stem = db[:-4] if db.endswith(".db3") else db
+        stem = Path(db).stem
         # SQLite's .dump copies the rows it can read and ends "ROLLBACK; -- due to errors"
         # on damage, which the sed commits instead (a bag cut to half: 2964 of 5999
         # messages back; 8 KiB zeroed: 5975); .recover fails on these in SQLite 3.40
@@ -256,7 +315,7 @@ def _bag_fix(path: Path, message: str) -> str:
                 f"{db} .dump | sed 's/^ROLLBACK; -- due to errors/COMMIT;/' | sqlite3 "
                 f"{stem}.recovered.db3`, then put {stem}.recovered.db3 in place of {db} (keep "
                 "the damaged one elsewhere) and read the bag again")
-    if path.suffix == ".bag":
+    if storage_kind(path) == "rosbag1":
         return "; if the bag was cut short, `rosbag reindex` it (ROS 1), or use an undamaged copy"
     return "; use an undamaged copy of the bag"
 
