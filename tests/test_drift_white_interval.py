@@ -1,8 +1,11 @@
-"""The white-noise density's 68 % interval holds the simulated truth about 68 % of the time
-(finding T9-15): on 5-minute still sessions at 100 Hz behind the DLPF the fit takes the
-band-limit deficit on some axes and not on others, N moving by ~1 % with it; an interval
-computed as if the left-out deficit were known to be absent held the truth on 39 % of the
-axes (half-width 0.76 % against a scatter of 1.2 %)."""
+"""The white-noise density's intervals hold the simulated truth about as often as they say
+(finding T9-15). Past the DLPF the criterion takes the band-limit deficit on some axes and not
+on others; held at ≥ 0 and chosen or not, it split N in two modes (300 s at 100 Hz: ~1 % low
+without it, ~1.5 % high with it), so neither fit's interval held the spread. N is now refitted
+with the deficit always in and of either sign, and its variance takes the τ points' computed
+correlation and the fit's misfit."""
+
+import math
 
 import numpy as np
 from conftest import make_session
@@ -10,32 +13,38 @@ from conftest import make_session
 from imucal.analysis.drift import drift
 from imucal.io.load import load_imu
 
-SEEDS = range(41, 53)
+SEEDS = range(2100, 2145)
+"""45 fresh seeds of 60-s still sessions at 100 Hz (270 axes)."""
 
 
-def test_white_noise_interval_covers_the_simulated_truth(sim_dir):
-    hits = {"accel": [], "gyro": []}
-    ratios = {"accel": [], "gyro": []}
-    widths = {"accel": [], "gyro": []}
+def _widen(lo: float, hi: float, value: float, z: float) -> tuple[float, float]:
+    """The interval at ``z`` standard errors from the 68.3 % one: symmetric in θ = N²."""
+    s = (hi**2 - lo**2) / 2.0
+    return math.sqrt(max(value**2 - z * s, 0.0)), math.sqrt(value**2 + z * s)
+
+
+def test_white_noise_intervals_cover_the_simulated_truth(sim_dir):
+    hits68, hits95, ratios = [], [], {"accel": [], "gyro": []}
     for seed in SEEDS:
-        path = make_session(sim_dir, f"white_cov_{seed}", scenario="static", seed=seed,
-                            duration_s=300.0)
+        path = make_session(sim_dir, f"white_cov60_{seed}", scenario="static", seed=seed,
+                            duration_s=60.0)
         data = load_imu(path)
         truth = data.truth_params["noise_effective"]
         r = drift(data)
-        for name in hits:
+        for name in ratios:
             n_true = truth[f"{name}_noise_density"]
             for fit in r.sensors[name].fits:
                 w = fit.terms["white"]
                 assert w.value is not None and w.ci is not None
                 ratios[name].append(w.value / n_true)
-                widths[name].append((w.ci[1] - w.ci[0]) / 2 / w.value)
-                hits[name].append(w.ci[0] <= n_true <= w.ci[1])
-    # 72 axes (12 sessions × 3 axes × 2 sensors): a true 68 % gives 0.57…0.79 nineteen times
-    # in twenty; before the fix 0.40 (accel 0.50, gyro 0.31), after 0.62 (0.56, 0.69)
-    cover = float(np.mean(hits["accel"] + hits["gyro"]))
-    assert 0.52 <= cover <= 0.85, cover
-    for name in hits:
-        assert abs(float(np.mean(ratios[name])) - 1.0) < 0.01, (name, np.mean(ratios[name]))
-        # and not by an interval too wide to say anything: the values scatter by 1.2–1.4 %
-        assert float(np.mean(widths[name])) < 0.02, (name, np.mean(widths[name]))
+                hits68.append(w.ci[0] <= n_true <= w.ci[1])
+                lo, hi = _widen(*w.ci, w.value, 1.96)
+                hits95.append(lo <= n_true <= hi)
+    # 270 axes: a true 68.3 % gives 0.63…0.74 nineteen times in twenty, a true 95 % 0.92…0.98;
+    # before: 0.74 and 0.91 (gyro N 0.5 % low: the deficit held at 0); after 0.72 and 0.94
+    cover68, cover95 = float(np.mean(hits68)), float(np.mean(hits95))
+    assert 0.61 <= cover68 <= 0.76, cover68
+    assert 0.91 <= cover95 <= 0.99, cover95
+    for name, rs in ratios.items():
+        # unbiased: the mean over 135 axes within 2.5 of its standard errors (2.8 % / √135)
+        assert abs(float(np.mean(rs)) - 1.0) < 0.006, (name, np.mean(rs))

@@ -15,10 +15,14 @@ Which terms the data need is chosen over all 31 subsets by the Bayesian informat
 Neighbouring τ of an overlapping ADEV on a dense grid are strongly correlated, so the grid's χ²
 overstates the evidence: it is divided by κ = (points on the grid) / (independent estimates, one
 per two octaves spanned), and the parameter count is charged ln(independent estimates). The same κ
-inflates the covariance (JᵀWJ)⁻¹ from which each kept term's confidence interval comes. Past a
-low-pass (τ_min > 0) the band-limit nuisance (below) enters that covariance even where the
-chosen model leaves it out: whether it is taken is decided on a few short τ and moves N by
-about 1 %, so N's interval must carry it (finding T9-15).
+inflates the covariance (JᵀWJ)⁻¹ from which each kept term's confidence interval comes, but the
+white noise's: its variance takes the points' correlation itself — that of white noise's
+overlapping estimates, computed (:func:`white_correlation`) — in the sandwich A⁻¹(JᵀRJ)A⁻¹
+(A = JᵀWJ), scaled by the fit's χ² per degree of freedom under R where above 1 (a curve the
+model does not follow is known less well than its scatter says).
+Past a low-pass (τ_min > 0) the chosen model is refitted with the band-limit nuisance (below)
+always in and of either sign, so that N does not jump with whether the criterion took it
+(finding T9-15: interval and value, :func:`_with_band_limit`).
 
 Each term is one straight line on the log-log plot; N is that line read at τ = 1 s and K the +½
 line read at τ = 3 s, as the standard prescribes. The bias-instability guard stays: B is reported
@@ -403,25 +407,38 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
         break
     ic, theta, jw, mask, corr_s = (chosen_fit.ic, chosen_fit.theta, chosen_fit.jw,
                                    chosen_fit.mask, chosen_fit.corr_s)
-    c = np.sqrt(theta[:5])
-    # covariance of θ on the kept terms, inflated by the τ correlation
     keep = theta > 0
+    if settings.tau_min_s > 0 and keep[_W] and not keep[_Q]:
+        refit = _with_band_limit(basis, var, nu, theta, corr_s, t)
+        if refit is not None:
+            theta, jw = refit
+            keep = theta > 0
+            keep[_D] = True
+            mask = keep.copy()
+    c = np.sqrt(np.maximum(theta[:5], 0.0))
+    # covariance of θ on the kept terms, inflated by the τ correlation
     cov = np.full((7, 7), np.nan)
     if keep.any():
-        jk = jw[:, theta[mask] > 0]
-        if settings.tau_min_s > 0 and keep[_W] and not keep[_D] and not keep[_Q]:
-            # past a low-pass the fit may or may not take the band-limit deficit (the criterion
-            # decides on a few short τ, and N moves by ~1 % with it): its uncertainty is the
-            # white noise's too, so the nuisance enters the covariance even when left out
-            # (without it the 68 % interval held the truth on 39 % of simulated axes, T9-15)
-            w = jk[:, int(np.count_nonzero(keep[:_W]))] / basis[:, _W]
-            jk = np.column_stack([jk, basis[:, _D] * w])
+        jk = jw[:, keep[mask]]
         try:
-            cov_k = kappa * np.linalg.inv(jk.T @ jk)
-            n_keep = int(np.count_nonzero(keep))
-            cov[np.ix_(keep, keep)] = cov_k[:n_keep, :n_keep]
+            a_inv = np.linalg.inv(jk.T @ jk)
+            cov[np.ix_(keep, keep)] = kappa * a_inv
+            if keep[_W]:
+                # the white noise's variance with the τ points' correlation (white noise's,
+                # computed) in place of κ, scaled by the fit's χ² per degree of freedom under
+                # it where the model misses the curve (finding T9-15)
+                corr = white_correlation(t)
+                w = int(np.count_nonzero(keep[:_W]))
+                sandwich = a_inv @ (jk.T @ corr @ jk) @ a_inv
+                m_fit = basis @ theta[:6]
+                if corr_s is not None and theta[_G] > 0:
+                    m_fit = m_fit + theta[_G] * gauss_markov_avar(t, corr_s)
+                r = (var - m_fit) / m_fit * np.sqrt(nu / 2)
+                misfit = float(r @ np.linalg.solve(corr, r)) / max(len(t) - jk.shape[1], 1)
+                cov[_W, _W] = sandwich[w, w] * max(1.0, misfit)
         except np.linalg.LinAlgError:
             pass
+    keep[_D] = theta[_D] > 0
     z = _normal_quantile(0.5 + settings.ci / 2)
     hi95 = confidence_interval(a, nu, 2 * settings.bound_confidence - 1)[1]
     terms = {}
@@ -465,6 +482,58 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
     chosen = tuple(n for k, n in enumerate((*TERMS, "", GAUSS_MARKOV)) if keep[k] and n)
     return NoiseFit(terms, c, settings.tau_min_s, chosen, float(ic), float(kappa),
                     float(theta[_D]), gm_q if corr_s is not None else 0.0, corr_s)
+
+
+def white_correlation(tau: np.ndarray) -> np.ndarray:
+    """Correlation of overlapping Allan variance estimates at each pair of ``tau`` for white
+    noise (long records): ∫c_ij(s)² ds / √(∫c_ii² ∫c_jj²), c_ij the cross-correlation of the two
+    Allan filters (difference of adjacent means over τ_i, τ_j), piecewise linear between the
+    differences of their breakpoints, so each integral is exact."""
+    tau = np.asarray(tau, float)
+    n = len(tau)
+    a = tau[:, None, None]
+    b = tau[None, :, None]
+    p = np.concatenate([0 * a, a, 2 * a], axis=2)
+    q = np.concatenate([0 * b, b, 2 * b], axis=2)
+    s = np.sort((q[:, :, :, None] - p[:, :, None, :]).reshape(n, n, 9), axis=2)
+    c = np.zeros_like(s)
+    for u0, u1, v in ((0 * a, a, -1 / a), (a, 2 * a, 1 / a)):
+        for w0, w1, x in ((-s, b - s, -1 / b), (b - s, 2 * b - s, 1 / b)):
+            c += v * x * np.clip(np.minimum(u1, w1) - np.maximum(u0, w0), 0.0, None)
+    ds = np.diff(s, axis=2)
+    integral = np.sum(ds / 3 * (c[..., :-1] ** 2 + c[..., :-1] * c[..., 1:] + c[..., 1:] ** 2),
+                      axis=2)
+    d = np.sqrt(np.diag(integral))
+    return integral / d[:, None] / d[None, :]
+
+
+def _with_band_limit(basis: np.ndarray, var: np.ndarray, nu: np.ndarray, theta: np.ndarray,
+                     corr_s: float | None, t: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """θ of the chosen model's terms refitted with the band-limit nuisance −D/τ² always in and
+    D of either sign (an NNLS over ±its column), and the weighted design matrix of the kept
+    columns in θ's order; None where the refit drops a term the model keeps. Past a low-pass
+    the criterion takes D on some axes and not on others, and a D held at ≥ 0 is held at 0
+    where the scatter of a few short τ puts it below: N then reads about 1 % low where D is
+    left out and 1.5 % high where it is taken (300 s at 100 Hz), two modes whose spread no
+    interval of either fit holds (finding T9-15)."""
+    kept = np.flatnonzero(theta[:5] > 0)
+    cols = [basis[:, k] for k in kept]
+    if corr_s is not None and theta[_G] > 0:
+        cols.append(gauss_markov_avar(t, corr_s))
+    b = np.column_stack([*cols, basis[:, _D], -basis[:, _D]])
+    sol, _chi2, jw = nnls_irls(b, var, nu)
+    if not np.all(sol[:-2] > 0):
+        return None
+    out = np.zeros(7)
+    out[kept] = sol[:len(kept)]
+    if corr_s is not None and theta[_G] > 0:
+        out[_G] = sol[len(kept)]
+    out[_D] = sol[-2] - sol[-1]
+    # jw's columns in θ's order (kept terms, D, then G) for the covariance
+    jcols = [jw[:, i] for i in range(len(kept))] + [jw[:, -2]]
+    if corr_s is not None and theta[_G] > 0:
+        jcols.append(jw[:, len(kept)])
+    return out, np.column_stack(jcols)
 
 
 @dataclass
