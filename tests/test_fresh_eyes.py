@@ -417,4 +417,5 @@ def test_the_batch_report_table_fits_80_columns_with_its_long_names(monkeypatch,
     table = [ln for ln in proc.stdout.splitlines() if ln[:1] in "┏┃┡│└"]
     assert table and all(len(ln) <= 80 for ln in table), proc.stdout
     assert "…" not in proc.stdout
-    assert any("0.004056" in ln for ln in table) and any("5.027" in ln for ln in table)
+    # static.mcap's accel x white density (truth 0.004062; 0.004056 before T9-15's refit)
+    assert any("0.004073" in ln for ln in table) and any("5.027" in ln for ln in table)
