@@ -339,8 +339,10 @@ def _inputs_named(tmp_path):
     sub = tmp_path / "sub"
     sub.mkdir()
     (sub / "bad.csv").write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.01,0,0,x,0,0,0\n")
-    (sub / "rec.csv").write_text("t,ax,ay,az,gx,gy,gz\n" + "".join(
-        f"{i / 100:.2f},0,0,9.8,0,0,0\n" for i in range(200)))
+    noise = np.random.default_rng(0).normal(0, 0.01, (200, 2))  # a sensor's values move (one
+    (sub / "rec.csv").write_text("t,ax,ay,az,gx,gy,gz\n" + "".join(  # value throughout is
+        f"{i / 100:.2f},0,0,{9.8 + a:.6f},{g:.6f},0,0\n"  # warned as not measuring, T10-7)
+        for i, (a, g) in enumerate(noise)))
     (sub / "cal.json").write_text("{not json")
     (sub / "e.ulg").write_bytes(b"")
     empty = sub / "none.mcap"

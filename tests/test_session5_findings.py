@@ -11,7 +11,9 @@ from conftest import run_here
 
 
 def _rows(n: int) -> list[str]:
-    return [f"{k * 0.01:.6f},0.1,0.2,9.8,0.001,0.002,0.003,25.0211765\n" for k in range(n)]
+    # values that move, as a sensor's do (one value throughout is warned as not measuring: T10-7)
+    return [f"{k * 0.01:.6f},0.1,0.2,{9.8 + (k * 7919 % 13) * 1e-4:.6f},0.001,0.002,"
+            f"{0.003 + (k * 104729 % 11) * 1e-5:.6f},25.0211765\n" for k in range(n)]
 
 
 def test_info_json_of_a_cut_csv_says_it_was_cut(tmp_path):

@@ -333,9 +333,36 @@ def dead_sensor_doubt(session: Session) -> str | None:
     values = ", ".join(f"{name} {raw[0, cols].tolist()}" for name, cols in
                        (("accelerometer", slice(0, 3)), ("gyro", slice(4, 7)))
                        if name in dead)
-    return (f"the {what} read the same counts in every sample ({values}): the sensor is not "
-            "measuring (unpowered, a stuck I2C bus, or another device at its address); check "
-            "the wiring and record again — nothing in these samples is a measurement")
+    zero = not raw[0, [c for name, cols in (("accelerometer", (0, 1, 2)), ("gyro", (4, 5, 6)))
+                       if name in dead for c in cols]].any()
+    return (f"the {what} read the same counts in every sample ({values}): "
+            f"{_not_measuring(zero)}")
+
+
+ASLEEP = ("an MPU-6050 left asleep reads 0: it powers up with PWR_MGMT_1 (0x6B) = 0x40, and "
+          "the sketch must write 0 there to wake it")
+
+
+def _not_measuring(zero: bool) -> str:
+    """The cause and fix of a sensor whose every sample is one value (0: ``zero``)."""
+    causes = (f"{ASLEEP}; or it is unpowered, not wired, or a logger filled a missing column"
+              if zero else "unpowered, a stuck I2C bus, or another device at its address")
+    return (f"the sensor is not measuring ({causes}); check the wiring and record again — "
+            "nothing in these samples is a measurement")
+
+
+def dead_csv_sensors(data: ImuData) -> list[tuple[str, bool]]:
+    """(sensor, all zero) of each of a CSV's sensors whose three columns hold one value each on
+    every sample: no sensor's noise leaves its value alone for two samples running."""
+    import numpy as np
+
+    out: list[tuple[str, bool]] = []
+    if data.n < 10:
+        return out
+    for name, values in (("accelerometer", data.accel), ("gyro", data.gyro)):
+        if not np.ptp(values, axis=0).any():
+            out.append((name, not values[0].any()))
+    return out
 
 
 def config_doubt(session: Session) -> str | None:
@@ -444,6 +471,13 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
     from imucal.mpu6050 import G0
 
     u = units or CsvUnits()
+    for sensor, zero in dead_csv_sensors(data):
+        reads = "exactly 0" if zero else "one value"
+        said = (f"{path}: the {sensor} reads {reads} on all {data.n:,} samples: "
+                f"{_not_measuring(zero)}")
+        if sensor == "accelerometer" and zero:  # no unit or range turns 0 into 1 g: refused
+            raise ImucalError(said)  # as not measuring, not as read in the wrong unit
+        data.load_warnings.append(said)  # (a noise-free simulation's: warned, as a session's)
     for name, values, limit, unit in (("accel", data.accel, ACCEL_LIMIT_G * G0, "m/s²"),
                                       ("gyro", data.gyro, np.radians(GYRO_LIMIT_DPS), "rad/s")):
         if beyond_limits(values, limit).any():
