@@ -153,10 +153,15 @@ class Scan:
         self.break_topic: tuple[str, int, int] | None = None
         """(topic, instance, type byte) when the message where the sequence breaks is, by its
         id and size, a data message of a subscription (its type byte damaged)."""
+        self.straddling: list[tuple[int, int]] = []
+        """(offset, message id) of each data message that ends where the message sequence
+        breaks, in every section: the damage begins in it or right after it. Its header and
+        size are sound, so pyulog reads it as a sample, with the damaged bytes as values."""
         bounds = sorted({x for x in starts if x < self.size}) + [self.size]
         counts, sizes = self.counts, self.sizes
         for start, end in zip(bounds[:-1], bounds[1:], strict=True):
             pos = start
+            last = -1  # the offset of the last whole data message
             while pos + 3 <= end:
                 size, kind = data[pos] | data[pos + 1] << 8, data[pos + 2]
                 if kind == 0x44 and size >= 2 and pos + 3 + size <= end:
@@ -167,6 +172,7 @@ class Scan:
                     counts[mid] = counts.get(mid, 0) + 1
                     if mid not in sizes:
                         sizes[mid] = size
+                    last = pos
                     pos += 3 + size
                     continue
                 if (kind not in MESSAGE_TYPES or kind in (0x4C, 0x46)
@@ -183,6 +189,9 @@ class Scan:
                         if mid in self.subs and self.sizes.get(mid, size) == size and \
                                 2 <= size <= 10000 and self._chains(data, pos + 3 + size, end):
                             self.break_topic = (*self.subs[mid], kind)
+                    if last >= 0 and last + 3 + (data[last] | data[last + 1] << 8) == pos:
+                        self.straddling.append((last, data[last + 3] | data[last + 4] << 8))
+                    self._later_breaks(data, pos, end)
                     break
                 body = pos + 3
                 if body + size > end:
@@ -199,6 +208,36 @@ class Scan:
                 elif kind == 0x4C:
                     self.before_data = False
                 pos = body + size
+
+    def _later_breaks(self, data, pos: int, end: int) -> None:
+        """The data messages that end at the breaks after the one at ``pos`` in a section
+        (:attr:`straddling`), walking on from where a chain of sound messages resumes (as
+        pyulog resyncs). Only these are collected: the counts stop at the section's first
+        break."""
+        while True:
+            pos += 1
+            while pos + 3 <= end and not (data[pos + 2] in MESSAGE_TYPES and
+                                          (data[pos] | data[pos + 1] << 8) and
+                                          self._chains(data, pos, end)):
+                pos += 1
+            last = -1
+            while pos + 3 <= end:
+                size, kind = data[pos] | data[pos + 1] << 8, data[pos + 2]
+                if kind not in MESSAGE_TYPES and self._data_message(data, pos, kind, size) \
+                        and self._chains(data, pos + 3 + size, end):
+                    pos += 3 + size  # a damaged type byte alone, skipped as in the first walk
+                    continue
+                if kind not in MESSAGE_TYPES or size == 0:
+                    break
+                if pos + 3 + size > end:
+                    return
+                if kind == 0x44 and size >= 2:
+                    last = pos
+                pos += 3 + size
+            if pos + 3 > end:
+                return
+            if last >= 0 and last + 3 + (data[last] | data[last + 1] << 8) == pos:
+                self.straddling.append((last, data[last + 3] | data[last + 4] << 8))
 
     def _data_message(self, data, pos: int, kind: int, size: int) -> tuple[str, int] | None:
         """The subscription of a data message whose type byte is damaged (one bit from 'D'):
@@ -398,6 +437,36 @@ def _scan(path: Path) -> Scan:
             return Scan(m, starts)
 
 
+def _drop_straddling(path: Path, ulog, scan: Scan) -> int:
+    """Drop from pyulog's data each message that ends where the message sequence breaks
+    (:attr:`Scan.straddling`): its header is sound, so pyulog read it, but the damage that
+    breaks the sequence begins inside it (a zeroed block read as accel (0, 0, 0)) or right
+    after it; found by its time stamp, read from the file as pyulog reads it. The count of
+    messages dropped (docs/flight-logs.md "Damaged logs")."""
+    by_id = {d.msg_id: d for d in ulog.data_list}
+    dropped = 0
+    with open(path, "rb") as f:
+        for off, mid in scan.straddling:
+            d = by_id.get(mid)
+            if d is None or "timestamp" not in d.data:
+                continue
+            t_off = 0
+            for field in d.field_data:
+                if field.field_name == "timestamp":
+                    break
+                t_off += ulog._UNPACK_TYPES[field.type_str][1]
+            f.seek(off + 5 + t_off)
+            raw = f.read(8)
+            if len(raw) < 8:
+                continue
+            rows = np.flatnonzero(d.data["timestamp"] == struct.unpack("<Q", raw)[0])
+            if 0 < rows.size <= 2:
+                for k in d.data:
+                    d.data[k] = np.delete(d.data[k], rows)
+                dropped += 1
+    return dropped
+
+
 def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
     """The selected IMU source of a ULog (see the module docstring)."""
     from pyulog import ULog
@@ -482,10 +551,14 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
             warns.append(f"the ULog is damaged in places: {scan.retyped_words()}: pyulog "
                          f"skipped {'them' if len(scan.retyped) > 1 else 'it'} and read on "
                          "(samples there are missing, counted as gaps)")
+        dropped = _drop_straddling(path, ulog, scan) if ulog.file_corruption else 0
         if ulog.file_corruption and (scan.break_at is not None or not scan.retyped):
+            held = (f"; {dropped} data message{'s' * (dropped != 1)} that end{'s' * (dropped == 1)}"
+                    " where the damage begins (read with damaged bytes as values) dropped too"
+                    if dropped else "")
             warns.append("the ULog is corrupt in places" + (f" ({damage})" if damage else "")
-                         + ": pyulog skipped the damaged bytes and read on (samples there are "
-                         "missing, counted as gaps)")
+                         + f": pyulog skipped the damaged bytes and read on{held} (samples "
+                         "there are missing, counted as gaps)")
         for mid, (topic, inst) in sorted(scan.subs.items()):
             n = scan.counts.get(mid, 0)
             want = topic if topic in NEEDS else near_name(topic, NEEDS)
