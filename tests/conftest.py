@@ -13,6 +13,55 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
+def _seed_numba_cache() -> int:
+    """Numba's cache of the installed package copied beside the checkout's modules, where the
+    checkout has none of a kernel's: the number of kernels copied.
+
+    The README's test command (``pip install '.[test]'`` then ``python -m pytest``) imports the
+    checkout's ``imucal``, not the installed copy (``python -m`` puts the working folder first
+    on sys.path), so the warm cache the package build wrote beside the installed modules
+    (setup.py, imucal/_warmup.py) went unused and the test run compiled every kernel again
+    (≈ 65 s of CPU, some of it in both workers). numba keys a cache entry on its source file's
+    content (a hash), the function's bytecode, numba's and Python's versions and the CPU, never
+    on the file's path, so an entry of the same source is used and any other is ignored and
+    compiled as before: what runs is the same either way. Done once, in the process that starts
+    the run (under pytest-xdist, before the workers start); a kernel the checkout has an
+    index of already is left alone."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        return 0
+    import importlib.metadata
+    import shutil
+
+    import imucal
+
+    here = Path(imucal.__file__).resolve().parent
+    try:
+        installed = Path(str(importlib.metadata.distribution("imucal-cli").locate_file("imucal")))
+    except importlib.metadata.PackageNotFoundError:
+        return 0
+    if not installed.is_dir() or installed.resolve() == here:
+        return 0  # an editable install (or the checkout itself): nothing else to take from
+    copied = 0
+    for index in sorted(installed.rglob("__pycache__/*.nbi")):
+        target = here / index.relative_to(installed)
+        if target.exists() or not (target.parent.parent / (index.name.split(".")[0] + ".py")
+                                   ).exists():
+            continue
+        try:
+            target.parent.mkdir(exist_ok=True)
+            # the compiled files first, the index (which names them) last
+            for data in sorted(index.parent.glob(index.name.removesuffix("nbi") + "*.nbc")):
+                shutil.copyfile(data, target.parent / data.name)
+            shutil.copyfile(index, target)
+            copied += 1
+        except OSError:  # a read-only checkout: numba compiles, as before
+            break
+    return copied
+
+
+_seed_numba_cache()
+
+
 def _lock(path: Path, how: int):
     """``path`` opened and flock-ed (``how``); closing the file releases the lock."""
     import fcntl
