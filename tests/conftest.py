@@ -71,37 +71,92 @@ def _lock(path: Path, how: int):
     return f
 
 
+HEAVY_FILES_S: dict[str, float] = {}
+"""The test files that take longest, with their seconds of CPU in one process (measured with
+warm numba caches; figures of one run on a busy 2-core machine, for the order only)."""
+
+
+def pytest_configure(config):
+    """Under pytest-xdist's ``--dist loadfile`` (the README's test command) the files are dealt
+    to the workers in the order the workers collected them (not xdist's default, the files with
+    the most tests first), which :func:`pytest_collection_modifyitems` makes the longest files
+    first: a long file dealt last ran on one worker while the other had nothing left (the
+    longest-first order leaves the short files to even the two out at the end)."""
+    if getattr(config.option, "dist", "no") in ("loadfile", "loadscope"):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Under pytest-xdist, the files of :data:`HEAVY_FILES_S` first, longest first, then the
+    others in their usual order; each file's tests in theirs (:func:`pytest_configure`). The
+    same order in every worker (xdist requires it); a run without xdist keeps pytest's."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    def key(pair: tuple[int, pytest.Item]) -> tuple[float, int]:
+        seconds = HEAVY_FILES_S.get(Path(str(pair[1].path)).name, 0.0)
+        return (-seconds, pair[0])
+
+    items[:] = [item for _, item in sorted(enumerate(items), key=key)]
+
+
+_HELD = pytest.StashKey[object]()
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """Under pytest-xdist (``-n 2``, the README's test command), a test marked ``alone`` runs
     while no other worker runs anything: those measure real time (a live viewer's latency, an
     emulated UART keeping up, a replay's bounded exit) and were written for a machine that runs
-    one test at a time. Every other item holds a shared lock on a file of this run for its
-    setup, call and teardown; an ``alone`` item holds it exclusively. A turnstile lock, taken
-    by every item before the shared one, lets a waiting ``alone`` item in before new shared
-    ones. The lock files are in the run's own temporary folder (a worker's basetemp is a
-    folder of it), which pytest removes with its old runs. Without xdist nothing changes."""
+    one test at a time. Every item holds a shared lock on a file of this run for its setup,
+    call and teardown; an ``alone`` item holds it exclusively for its call
+    (:func:`pytest_runtest_call`), not while its fixtures are made (a firmware build, a
+    simulated session), which time nothing. A turnstile lock, taken by every item before the
+    shared one, lets a waiting ``alone`` item in before new shared ones. The lock files are in
+    the run's own temporary folder (a worker's basetemp is a folder of it), which pytest
+    removes with its old runs. Without xdist nothing changes."""
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         yield
         return
     import fcntl
 
     base = item.config._tmp_path_factory.getbasetemp().parent / "imucal-alone"
-    alone = item.get_closest_marker("alone") is not None
     turn = _lock(base.with_suffix(".turn"), fcntl.LOCK_EX)
     try:
-        held = _lock(base.with_suffix(".lock"), fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
-    except BaseException:
+        held = _lock(base.with_suffix(".lock"), fcntl.LOCK_SH)
+    finally:
         turn.close()
-        raise
-    if not alone:
-        turn.close()
+    item.stash[_HELD] = held
     try:
         yield
     finally:
+        del item.stash[_HELD]
         held.close()
-        if alone:
-            turn.close()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    """An ``alone`` item's call, under pytest-xdist: its shared lock given up, the turnstile
+    taken (no new item of another worker starts), then the lock exclusively (the other
+    worker's item running has ended); shared again for the teardown. The shared lock is given
+    up before the turnstile is waited for, so that two ``alone`` items never wait on each
+    other."""
+    held = item.stash.get(_HELD, None)
+    if held is None or item.get_closest_marker("alone") is None:
+        yield
+        return
+    import fcntl
+
+    base = item.config._tmp_path_factory.getbasetemp().parent / "imucal-alone"
+    fcntl.flock(held.fileno(), fcntl.LOCK_UN)
+    turn = _lock(base.with_suffix(".turn"), fcntl.LOCK_EX)
+    try:
+        fcntl.flock(held.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(held.fileno(), fcntl.LOCK_SH)
+    finally:
+        turn.close()
 
 
 @pytest.fixture(scope="session")

@@ -43,6 +43,12 @@ def built(tmp_path_factory):
     return elf, sim / "mpu6050_harness", work
 
 
+@pytest.fixture(scope="module")
+def built_100khz(built):
+    """The firmware built for a 100 kHz I2C bus (a fixture: built outside the alone call)."""
+    return build_firmware(built[2], "-DIMUCAL_I2C_HZ=100000UL")
+
+
 def run_emulated(built, raw: np.ndarray, capture_args: list[str], emu_s: float = 30.0,
                  harness_args: tuple[str, ...] = (), elf: Path | None = None, check=True):
     elf_default, harness, work = built
@@ -148,10 +154,10 @@ def test_ceiling_at_1mbaud_400khz_keeps_up_and_above_it_is_refused(built):
     assert cap.returncode == 2 and f"--rate {top:g} or lower" in cap.stderr and s is None
 
 
-def test_1khz_over_a_100khz_bus_is_refused_and_its_ceiling_keeps_up(built):
+def test_1khz_over_a_100khz_bus_is_refused_and_its_ceiling_keeps_up(built, built_100khz):
     """Firmware built for a 100 kHz I2C bus: 1 kHz cannot be carried (a capture refuses it,
     never records shifted or uncounted samples); the documented ceiling streams loss-free."""
-    elf = build_firmware(built[2], "-DIMUCAL_I2C_HZ=100000UL")
+    elf = built_100khz
     raw = np.random.default_rng(4).integers(-3000, 3000, (6000, 7)).astype(np.int16)
     s, cap, regs, log = run_emulated(built, raw, ["--rate", "1000", "--duration", "1"], elf=elf,
                                      check=False)
