@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_cli
+from conftest import ROOT, run_here
 
 from imucal.session.reader import read_session
 
@@ -69,7 +69,7 @@ def run_emulated(built, raw: np.ndarray, capture_args: list[str], emu_s: float =
         out = work / "emu.mcap"
         if out.exists():
             out.unlink()
-        cap = run_cli("capture", "--source", "serial", "--port", str(PTY), "--baud", "1000000",
+        cap = run_here("capture", "--source", "serial", "--port", str(PTY), "--baud", "1000000",
                       *capture_args, "-o", out, check=check)
         proc.terminate()  # the capture is over: the harness writes its status and ends
         log, _ = proc.communicate(timeout=120)
