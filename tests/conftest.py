@@ -71,7 +71,22 @@ def _lock(path: Path, how: int):
     return f
 
 
-HEAVY_FILES_S: dict[str, float] = {}
+HEAVY_FILES_S: dict[str, float] = {
+    "test_batch.py": 68,
+    "test_attitude.py": 47,
+    "test_calibration.py": 39,
+    "test_drift.py": 38,
+    "test_drift_lowpass.py": 22,
+    "test_accel_bias_wander.py": 14,
+    "test_capture.py": 10,
+    "test_faults.py": 10,
+    "test_block_chunks.py": 9,
+    "test_drift_white_interval.py": 9,
+    "test_drift_gauss_markov.py": 9,
+    "test_chunk_damage.py": 8,
+    "test_batch_malloc.py": 8,
+    "test_allan_gaps.py": 7,
+}
 """The test files that take longest, with their seconds of CPU in one process (measured with
 warm numba caches; figures of one run on a busy 2-core machine, for the order only)."""
 
@@ -88,13 +103,21 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(session, config, items):
     """Under pytest-xdist, the files of :data:`HEAVY_FILES_S` first, longest first, then the
-    others in their usual order; each file's tests in theirs (:func:`pytest_configure`). The
-    same order in every worker (xdist requires it); a run without xdist keeps pytest's."""
+    others as xdist would deal them (most tests first, ties in collection order); each file's
+    tests in their order (:func:`pytest_configure`). The same order in every worker (xdist
+    requires it); a run without xdist keeps pytest's."""
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         return
-    def key(pair: tuple[int, pytest.Item]) -> tuple[float, int]:
-        seconds = HEAVY_FILES_S.get(Path(str(pair[1].path)).name, 0.0)
-        return (-seconds, pair[0])
+    counts: dict[str, int] = {}
+    first: dict[str, int] = {}
+    for i, item in enumerate(items):
+        name = item.nodeid.split("::")[0]
+        counts[name] = counts.get(name, 0) + 1
+        first.setdefault(name, i)
+
+    def key(pair: tuple[int, pytest.Item]) -> tuple[float, int, int, int]:
+        name = pair[1].nodeid.split("::")[0]
+        return (-HEAVY_FILES_S.get(Path(name).name, 0.0), -counts[name], first[name], pair[0])
 
     items[:] = [item for _, item in sorted(enumerate(items), key=key)]
 
