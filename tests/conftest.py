@@ -74,21 +74,39 @@ def _lock(path: Path, how: int):
 HEAVY_FILES_S: dict[str, float] = {
     "test_batch.py": 68,
     "test_attitude.py": 47,
+    "test_emulation.py": 45,  # real time (alone): ≈ 45 s of wall, 16 s of CPU
+    "test_report.py": 40,
+    "test_live.py": 40,  # real time (alone): ≈ 40 s of wall, 33 s of CPU
     "test_calibration.py": 39,
     "test_drift.py": 38,
+    "test_gap_attitude.py": 35,
+    "test_foreign_outputs.py": 27,
+    "test_startup.py": 24,
+    "test_fresh_eyes.py": 23,
+    "test_log_definitions.py": 22,
     "test_drift_lowpass.py": 22,
+    "test_memory.py": 21,
+    "test_finite_options.py": 20,
+    "test_tempcal_frames.py": 19,
+    "test_faults.py": 19,
+    "test_integrity.py": 15,
     "test_accel_bias_wander.py": 14,
+    "test_plausibility.py": 13,
+    "test_tempcal.py": 13,
+    "test_logs.py": 12,
+    "test_trend.py": 11,
     "test_capture.py": 10,
-    "test_faults.py": 10,
+    "test_store.py": 10,
+    "test_faults_blocks.py": 10,
     "test_block_chunks.py": 9,
     "test_drift_white_interval.py": 9,
     "test_drift_gauss_markov.py": 9,
     "test_chunk_damage.py": 8,
-    "test_batch_malloc.py": 8,
-    "test_allan_gaps.py": 7,
 }
-"""The test files that take longest, with their seconds of CPU in one process (measured with
-warm numba caches; figures of one run on a busy 2-core machine, for the order only)."""
+"""The test files that take longest (≥ 8 s), with their seconds of CPU in one process with warm
+numba caches (one run of the whole suite on a busy 2-core machine: 815 s in all; figures for
+the order only), and the two files that run in real time by their wall time. A file missing
+here, or a figure gone stale, changes only the order in which xdist deals the files."""
 
 
 def pytest_configure(config):
