@@ -13,6 +13,55 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
+def _seed_numba_cache() -> int:
+    """Numba's cache of the installed package copied beside the checkout's modules, where the
+    checkout has none of a kernel's: the number of kernels copied.
+
+    The README's test command (``pip install '.[test]'`` then ``python -m pytest``) imports the
+    checkout's ``imucal``, not the installed copy (``python -m`` puts the working folder first
+    on sys.path), so the warm cache the package build wrote beside the installed modules
+    (setup.py, imucal/_warmup.py) went unused and the test run compiled every kernel again
+    (≈ 65 s of CPU, some of it in both workers). numba keys a cache entry on its source file's
+    content (a hash), the function's bytecode, numba's and Python's versions and the CPU, never
+    on the file's path, so an entry of the same source is used and any other is ignored and
+    compiled as before: what runs is the same either way. Done once, in the process that starts
+    the run (under pytest-xdist, before the workers start); a kernel the checkout has an
+    index of already is left alone."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        return 0
+    import importlib.metadata
+    import shutil
+
+    import imucal
+
+    here = Path(imucal.__file__).resolve().parent
+    try:
+        installed = Path(str(importlib.metadata.distribution("imucal-cli").locate_file("imucal")))
+    except importlib.metadata.PackageNotFoundError:
+        return 0
+    if not installed.is_dir() or installed.resolve() == here:
+        return 0  # an editable install (or the checkout itself): nothing else to take from
+    copied = 0
+    for index in sorted(installed.rglob("__pycache__/*.nbi")):
+        target = here / index.relative_to(installed)
+        if target.exists() or not (target.parent.parent / (index.name.split(".")[0] + ".py")
+                                   ).exists():
+            continue
+        try:
+            target.parent.mkdir(exist_ok=True)
+            # the compiled files first, the index (which names them) last
+            for data in sorted(index.parent.glob(index.name.removesuffix("nbi") + "*.nbc")):
+                shutil.copyfile(data, target.parent / data.name)
+            shutil.copyfile(index, target)
+            copied += 1
+        except OSError:  # a read-only checkout: numba compiles, as before
+            break
+    return copied
+
+
+_seed_numba_cache()
+
+
 def _lock(path: Path, how: int):
     """``path`` opened and flock-ed (``how``); closing the file releases the lock."""
     import fcntl
@@ -22,37 +71,133 @@ def _lock(path: Path, how: int):
     return f
 
 
+HEAVY_FILES_S: dict[str, float] = {
+    "test_batch.py": 68,
+    "test_attitude.py": 47,
+    "test_emulation.py": 45,  # real time (alone): ≈ 45 s of wall, 16 s of CPU
+    "test_report.py": 40,
+    "test_live.py": 40,  # real time (alone): ≈ 40 s of wall, 33 s of CPU
+    "test_calibration.py": 39,
+    "test_drift.py": 38,
+    "test_gap_attitude.py": 35,
+    "test_foreign_outputs.py": 27,
+    "test_startup.py": 24,
+    "test_fresh_eyes.py": 23,
+    "test_log_definitions.py": 22,
+    "test_drift_lowpass.py": 22,
+    "test_memory.py": 21,
+    "test_finite_options.py": 20,
+    "test_tempcal_frames.py": 19,
+    "test_faults.py": 19,
+    "test_integrity.py": 15,
+    "test_accel_bias_wander.py": 14,
+    "test_plausibility.py": 13,
+    "test_tempcal.py": 13,
+    "test_logs.py": 12,
+    "test_trend.py": 11,
+    "test_capture.py": 10,
+    "test_store.py": 10,
+    "test_faults_blocks.py": 10,
+    "test_block_chunks.py": 9,
+    "test_drift_white_interval.py": 9,
+    "test_drift_gauss_markov.py": 9,
+    "test_chunk_damage.py": 8,
+}
+"""The test files that take longest (≥ 8 s), with their seconds of CPU in one process with warm
+numba caches (one run of the whole suite on a busy 2-core machine: 815 s in all; figures for
+the order only), and the two files that run in real time by their wall time. A file missing
+here, or a figure gone stale, changes only the order in which xdist deals the files."""
+
+
+def pytest_configure(config):
+    """Under pytest-xdist's ``--dist loadfile`` (the README's test command) the files are dealt
+    to the workers in the order the workers collected them (not xdist's default, the files with
+    the most tests first), which :func:`pytest_collection_modifyitems` makes the longest files
+    first: a long file dealt last ran on one worker while the other had nothing left (the
+    longest-first order leaves the short files to even the two out at the end)."""
+    if getattr(config.option, "dist", "no") in ("loadfile", "loadscope"):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Under pytest-xdist, the files of :data:`HEAVY_FILES_S` first, longest first, then the
+    others as xdist would deal them (most tests first, ties in collection order); each file's
+    tests in their order (:func:`pytest_configure`). The same order in every worker (xdist
+    requires it); a run without xdist keeps pytest's."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    counts: dict[str, int] = {}
+    first: dict[str, int] = {}
+    for i, item in enumerate(items):
+        name = item.nodeid.split("::")[0]
+        counts[name] = counts.get(name, 0) + 1
+        first.setdefault(name, i)
+
+    def key(pair: tuple[int, pytest.Item]) -> tuple[float, int, int, int]:
+        name = pair[1].nodeid.split("::")[0]
+        return (-HEAVY_FILES_S.get(Path(name).name, 0.0), -counts[name], first[name], pair[0])
+
+    items[:] = [item for _, item in sorted(enumerate(items), key=key)]
+
+
+_HELD = pytest.StashKey[object]()
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """Under pytest-xdist (``-n 2``, the README's test command), a test marked ``alone`` runs
     while no other worker runs anything: those measure real time (a live viewer's latency, an
     emulated UART keeping up, a replay's bounded exit) and were written for a machine that runs
-    one test at a time. Every other item holds a shared lock on a file of this run for its
-    setup, call and teardown; an ``alone`` item holds it exclusively. A turnstile lock, taken
-    by every item before the shared one, lets a waiting ``alone`` item in before new shared
-    ones. The lock files are in the run's own temporary folder (a worker's basetemp is a
-    folder of it), which pytest removes with its old runs. Without xdist nothing changes."""
+    one test at a time. Every item holds a shared lock on a file of this run for its setup,
+    call and teardown; an ``alone`` item holds it exclusively for its call
+    (:func:`pytest_runtest_call`), not while its fixtures are made (a firmware build, a
+    simulated session), which time nothing. A turnstile lock, taken by every item before the
+    shared one, lets a waiting ``alone`` item in before new shared ones. The lock files are in
+    the run's own temporary folder (a worker's basetemp is a folder of it), which pytest
+    removes with its old runs. Without xdist nothing changes."""
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         yield
         return
     import fcntl
 
     base = item.config._tmp_path_factory.getbasetemp().parent / "imucal-alone"
-    alone = item.get_closest_marker("alone") is not None
     turn = _lock(base.with_suffix(".turn"), fcntl.LOCK_EX)
     try:
-        held = _lock(base.with_suffix(".lock"), fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
-    except BaseException:
+        held = _lock(base.with_suffix(".lock"), fcntl.LOCK_SH)
+    finally:
         turn.close()
-        raise
-    if not alone:
-        turn.close()
+    item.stash[_HELD] = held
     try:
         yield
     finally:
+        del item.stash[_HELD]
         held.close()
-        if alone:
-            turn.close()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    """An ``alone`` item's call, under pytest-xdist: its shared lock given up, the turnstile
+    taken (no new item of another worker starts), then the lock exclusively (the other
+    worker's item running has ended); shared again for the teardown. The shared lock is given
+    up before the turnstile is waited for, so that two ``alone`` items never wait on each
+    other."""
+    held = item.stash.get(_HELD, None)
+    if held is None or item.get_closest_marker("alone") is None:
+        yield
+        return
+    import fcntl
+
+    base = item.config._tmp_path_factory.getbasetemp().parent / "imucal-alone"
+    fcntl.flock(held.fileno(), fcntl.LOCK_UN)
+    turn = _lock(base.with_suffix(".turn"), fcntl.LOCK_EX)
+    try:
+        fcntl.flock(held.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(held.fileno(), fcntl.LOCK_SH)
+    finally:
+        turn.close()
 
 
 @pytest.fixture(scope="session")
