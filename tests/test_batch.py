@@ -630,3 +630,31 @@ def test_the_spread_floor_is_the_parameters_own_sigma():
     doc = summarise("calibrate", _calib_rows(wide, sigma=0.001))
     assert doc["statistics"]["accel_bias_x"]["z_from"] == "mad"
     assert [o["board"] for o in doc["outliers"] if o["parameter"] == "accel_bias_x"] == ["b9"]
+
+
+def test_a_cluster_without_workers_ends_the_batch_with_error_rows(sessions, tmp_path):
+    """No live worker (a nanny that could not restart its worker on a loaded machine, a
+    scheduler whose workers all left): the files still waiting become error rows after
+    ``no_worker_timeout_s`` — the batch never waits forever, and says how to run them."""
+    from distributed import LocalCluster
+
+    from imucal.batch.runner import BatchSettings, run_batch
+
+    f = tmp_path / "board04.mcap"
+    f.write_bytes((sessions / "board04.mcap").read_bytes())
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=None,
+                      silence_logs=50) as cluster:
+        t0 = time.monotonic()
+        doc = run_batch("calibrate", [f, f], {}, BatchSettings(
+            scheduler_address=cluster.scheduler_address, no_worker_timeout_s=2.0))
+        took = time.monotonic() - t0
+    assert 2.0 <= took < 30.0
+    assert doc["failed"] == 2 and [r["file"] for r in doc["results"]] == [str(f), str(f)]
+    for row in doc["results"]:
+        assert not row["ok"]
+        assert row["error"].startswith("no live worker on the cluster for 2 s")
+        assert "--workers 0" in row["error"]
+    from imucal.errors import ImucalError
+
+    with pytest.raises(ImucalError, match="no-worker timeout"):
+        BatchSettings(no_worker_timeout_s=0.0)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import glob
 import os
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,13 @@ LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
 }
 """Dask settings of the local clusters imucal starts (docs/batch.md "Speed")."""
 
+NO_WORKER_TIMEOUT_S = 120.0
+"""How long the cluster may have no live worker while files are still waiting before those files
+become error rows (a nanny that could not restart its worker on an overloaded machine, a
+scheduler whose workers all left): a batch never waits forever."""
+
+_POLL_S = 1.0
+
 
 @dataclass(frozen=True)
 class BatchSettings:
@@ -47,8 +55,11 @@ class BatchSettings:
     workers: int | None = None
     scheduler_address: str | None = None
     retries: int = RETRIES
+    no_worker_timeout_s: float = NO_WORKER_TIMEOUT_S
 
     def __post_init__(self) -> None:
+        if not self.no_worker_timeout_s > 0:
+            raise ImucalError("the no-worker timeout must be a positive number of seconds")
         if self.workers is not None and self.workers < 0:
             raise ImucalError("--workers must be 0 (serial, in this process) or more")
         if self.workers is not None and self.scheduler_address is not None:
@@ -160,7 +171,7 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
                  settings: BatchSettings, rows: list[dict[str, Any] | None],
                  on_result: Callable[[dict[str, Any]], None] | None) -> dict[str, Any]:
     import dask
-    from distributed import Client, as_completed
+    from distributed import Client, wait
 
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
         cluster: Any = None
@@ -186,21 +197,50 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
                                     retries=settings.retries, key=f"imucal-{command}-{i}-"
                                     f"{os.getpid()}-{id(jobs)}")
                 futures[fut] = i
-            for fut in as_completed(futures):
-                i = futures[fut]
+            pending = set(futures)
+            without_worker_since: float | None = None
+            while pending:
                 try:
-                    row = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a dead worker, after Dask's retries
-                    killed = type(exc).__name__ == "KilledWorker"
-                    after = f" after {ALLOWED_FAILURES} retries on other workers" if killed else ""
-                    row = {"file": jobs[i][0], "ok": False,
-                           "error": f"the task failed on the cluster{after}: "
-                                    f"{type(exc).__name__}: {_one_line(exc)}",
-                           "batch": {"board": {"id": f"file:{Path(jobs[i][0]).name}",
-                                               "source": "file name"}, "warnings": []}}
-                rows[i] = row
-                if on_result is not None:
-                    on_result(row)
+                    done, pending = wait(pending, timeout=_POLL_S,
+                                         return_when="FIRST_COMPLETED")
+                except TimeoutError:  # distributed.wait raises when nothing finished in time
+                    done = set()
+                for fut in done:
+                    i = futures[fut]
+                    try:
+                        row = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - a dead worker, after Dask's retries
+                        killed = type(exc).__name__ == "KilledWorker"
+                        after = (f" after {ALLOWED_FAILURES} retries on other workers"
+                                 if killed else "")
+                        row = _cluster_error_row(jobs[i][0], f"the task failed on the cluster"
+                                                 f"{after}: {type(exc).__name__}: "
+                                                 f"{_one_line(exc)}")
+                    rows[i] = row
+                    if on_result is not None:
+                        on_result(row)
+                if not pending or done:
+                    without_worker_since = None
+                    continue
+                if client.scheduler_info().get("workers"):
+                    without_worker_since = None
+                    continue
+                now = time.monotonic()
+                if without_worker_since is None:
+                    without_worker_since = now
+                elif now - without_worker_since >= settings.no_worker_timeout_s:
+                    waited = settings.no_worker_timeout_s
+                    for fut in sorted(pending, key=futures.__getitem__):
+                        i = futures[fut]
+                        fut.cancel()
+                        row = _cluster_error_row(
+                            jobs[i][0], f"no live worker on the cluster for {waited:g} s (its "
+                            "workers died and none was restarted or joined): the file was not "
+                            "run; run the batch again, or with --workers 0 in this process")
+                        rows[i] = row
+                        if on_result is not None:
+                            on_result(row)
+                    pending = set()
         finally:
             client.close()
             if cluster is not None:
@@ -217,6 +257,13 @@ def start_local_cluster(workers: int) -> Any:
     with dask.config.set(LOCAL_CLUSTER_CONFIG):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                             dashboard_address=None, silence_logs=50)
+
+
+def _cluster_error_row(file: str, error: str) -> dict[str, Any]:
+    """A file's row when the cluster, not the file, failed it."""
+    return {"file": file, "ok": False, "error": error,
+            "batch": {"board": {"id": f"file:{Path(file).name}", "source": "file name"},
+                      "warnings": []}}
 
 
 def _one_line(text: object) -> str:
