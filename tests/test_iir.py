@@ -91,6 +91,9 @@ def test_welch_is_scipys(n, m, cols):
     f, p = iir.welch(x, 12.5, m)
     assert np.array_equal(f, f0) and p.shape == p0.shape
     assert np.max(np.abs(p - p0)) <= 1e-12 * np.max(np.abs(p0))
+    if cols:  # the same bits whatever the layout (the smoother's blend weight relies on it)
+        for other in (np.asfortranarray(x), np.repeat(x, 2, axis=0)[::2]):
+            assert np.array_equal(iir.welch(other, 12.5, m)[1], p)
     with pytest.raises(ValueError):
         iir.welch(x, 12.5, n + 1)
 

@@ -206,7 +206,9 @@ def welch(x: np.ndarray, rate_hz: float, nperseg: int) -> tuple[np.ndarray, np.n
     acc = np.zeros(shape)
     w = win.reshape((m,) + (1,) * (x.ndim - 1))
     for k in range(segments):
-        seg = x[k * hop:k * hop + m]
+        # each segment column-major (a copy of m rows at most): its mean adds in one order
+        # whatever x's layout (a strided or C-contiguous x would round it otherwise)
+        seg = np.asfortranarray(x[k * hop:k * hop + m])
         spec = np.fft.rfft(w * (seg - seg.mean(axis=0)), axis=0)
         acc += spec.real**2 + spec.imag**2
     psd = acc / segments / (rate_hz * (win * win).sum())
