@@ -401,8 +401,9 @@ def main() -> None:
         if choice is not None:
             print(f"imucal: error: {choice}", file=sys.stderr)
         else:
-            print(f"imucal: error: {_one_line(exc.format_message())} (`{cmd} --help` lists "
-                  "the options)", file=sys.stderr)
+            message = _one_line(exc.format_message()).replace(": Value error, ", ": ")
+            print(f"imucal: error: {message} (`{cmd} --help` lists the options)",
+                  file=sys.stderr)
         sys.exit(2)
     except click.ClickException as exc:
         print(f"imucal: error: {_one_line(exc.format_message())}", file=sys.stderr)

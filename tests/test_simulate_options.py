@@ -112,6 +112,22 @@ def test_a_gauss_markov_sigma_is_echoed_as_given_with_its_unit(tmp_path, args, n
     assert not out.exists()
 
 
+@pytest.mark.parametrize("option", ["--gyro-gm", "--accel-gm"])
+def test_a_gauss_markov_pair_joined_by_a_comma_gets_how_to_write_it(tmp_path, option):
+    """tester10's T10-6a: the help showed `<float,float>...`, and `--gyro-gm 0.05,20` got
+    "Input should be a valid number, unable to parse string as a number"."""
+    out = tmp_path / "x.mcap"
+    proc = run_here("simulate", "static", "-o", out, option, "0.05,20", "--duration", "1",
+                    check=False)
+    assert_one_line_error(proc, f"Invalid value for '{option}': '0.05,20' is not a number: "
+                          "give σ and the correlation time as two numbers separated by a space "
+                          "(e.g. 0.1 0.2), not joined by a comma")
+    assert "Value error" not in proc.stderr and not out.exists()
+    helped = run_here("simulate", "--help")
+    assert "<float,float>" not in helped.stdout
+    assert helped.stdout.count("SIGMA TAU") == 2, helped.stdout
+
+
 @pytest.mark.parametrize("duration", ["0.01", "1e-9", "0.015", "0.02"])
 def test_a_duration_under_two_samples_is_refused(tmp_path, duration):
     """Session 9 T9-8: it wrote a 0- or 1-sample session "of −0.0 s" with exit 0, which every

@@ -23,6 +23,16 @@ from imucal.session.compression import Layout, mcap_compression
 from imucal.sim.scenarios import Scenario
 
 
+def _gm_number(value: str) -> float:
+    """One of --gyro-gm's / --accel-gm's two numbers: the comma form ("0.05,20", as the help
+    once showed <float,float>) gets the way to write it (tester10's T10-6a)."""
+    try:
+        return float(value)
+    except ValueError:
+        raise ValueError(f"{value!r} is not a number: give σ and the correlation time as two "
+                         "numbers separated by a space (e.g. 0.1 0.2), not joined by a comma"
+                         ) from None
+
 def simulate_cmd(
     scenario: Annotated[Scenario, typer.Argument(
         help="static (a long still recording for drift/Allan), six-position (axis up/down "
@@ -82,10 +92,10 @@ def simulate_cmd(
     gyro_gm: Annotated[tuple[float, float] | None, typer.Option(
         help="A first-order Gauss–Markov bias on each gyro axis: its σ (deg/s) and "
         "correlation time (s), e.g. --gyro-gm 0.1 0.2 (default: none).",
-        show_default=False)] = None,
+        show_default=False, metavar="SIGMA TAU", parser=_gm_number)] = None,
     accel_gm: Annotated[tuple[float, float] | None, typer.Option(
         help="The same on each accelerometer axis: σ (mg) and correlation time (s).",
-        show_default=False)] = None,
+        show_default=False, metavar="SIGMA TAU", parser=_gm_number)] = None,
     device_clock_ppm: Annotated[float | None, typer.Option(
         help="Every scenario: how fast the board's clock (the device timestamps) runs against "
         "the host's, ppm (an Arduino's ceramic resonator: up to ±5000; default drawn within "
