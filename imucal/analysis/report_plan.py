@@ -247,7 +247,8 @@ def try_calibrate_accel(data: ImuData, settings: CalibrationSettings | None = No
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return accel_part_refusal(data, settings or DEFAULT_CALIBRATION)
+        passed, why = accel_part_refusal(data, settings or DEFAULT_CALIBRATION)
+    return passed, None if why is None else options_of("calibrate", why, data)
 
 
 def try_tempcal(data: ImuData) -> TempcalResult | None:
