@@ -154,6 +154,12 @@ def no_preflight_bias_warning(method: str, data: ImuData) -> str | None:
 
     if CALIBRATION_APPLIED in data.notes:
         return None
+    if data.log_info is not None:  # a flight log's IMU: its flight stack's calibration (T10-4)
+        return (f"{method}: the log does not start still (no rest of ≥ 1 s holding one rate in "
+                "its first 60 s), so no pre-flight gyro bias was removed: what the flight "
+                f"stack's calibration left (up to ±{CALIBRATED_BIAS_LIMIT_DPS:g} deg/s) turns "
+                "the attitude; use --method quaternion or smoother, which estimate the bias "
+                "in flight")
     return (f"{method}: the recording does not start still (no rest of ≥ 1 s holding one rate "
             f"in its first 60 s), so no pre-flight gyro bias was removed and an uncalibrated "
             f"MPU-6050's (up to ±{UNCALIBRATED_BIAS_DPS:g} deg/s) turns the attitude; give "
@@ -867,7 +873,8 @@ def _with_rest_bias(r: FuseResult, data: ImuData, b_rest: np.ndarray | None,
     by the method itself) the estimate is the method's own from motion, which starts at zero
     within a prior far narrower than the sensor's bias: a warning says so, and its σ is
     widened by the bias a board may have (:data:`UNCALIBRATED_BIAS_DPS`, or
-    :data:`CALIBRATED_BIAS_LIMIT_DPS` after --calibration; uniform within ±, σ = bound/√3)."""
+    :data:`CALIBRATED_BIAS_LIMIT_DPS` after --calibration or for a flight log, whose flight stack
+    calibrates its IMU; uniform within ±, σ = bound/√3)."""
     from imucal.io.calibration_file import CALIBRATION_APPLIED
 
     if b_rest is not None:
@@ -880,17 +887,22 @@ def _with_rest_bias(r: FuseResult, data: ImuData, b_rest: np.ndarray | None,
     if rest_seen:
         return r
     calibrated = CALIBRATION_APPLIED in data.notes
-    bound = CALIBRATED_BIAS_LIMIT_DPS if calibrated else UNCALIBRATED_BIAS_DPS
+    flight_log = data.log_info is not None  # its flight stack calibrates the IMU (T10-4)
+    bound = CALIBRATED_BIAS_LIMIT_DPS if calibrated or flight_log else UNCALIBRATED_BIAS_DPS
     if r.bias_sigma is not None:
         np.sqrt(np.square(r.bias_sigma) + math.radians(bound) ** 2 / 3.0, out=r.bias_sigma)
-    what = "after --calibration a board's bias is still up to" if calibrated else \
-        "an uncalibrated MPU-6050's is up to"
+    if flight_log:
+        what = "a flight log's IMU, calibrated by its flight stack, may still be up to"
+        fix = "record ≥ 1 s still (on the ground before take-off)"
+    else:
+        what = "after --calibration a board's bias is still up to" if calibrated else \
+            "an uncalibrated MPU-6050's is up to"
+        fix = "calibrate the gyro (imucal calibrate, then --calibration cal.json) or record ≥ 1 s still"
     r.warnings.append(
         f"{r.method}: no rest in the recording to learn the gyro bias from (≥ 1 s still): its "
         f"bias estimate comes from motion alone, from zero, and {what} ±{bound:g} deg/s, so "
         f"roll and pitch may be far off{' (its σ says so)' if r.bias_sigma is not None else ''}"
-        "; calibrate the gyro (imucal calibrate, then --calibration cal.json) or record ≥ 1 s "
-        "still")
+        f"; {fix}")
     return r
 
 
