@@ -312,3 +312,22 @@ def test_the_bag_magics(tmp_path):
         f.write_bytes(head)
         assert content_kind(f) == kind, head
         assert (recording_kind(f) is not None) == (kind in ("rosbag1", "sqlite")), head
+
+
+MAT_HEADER = (b"MATLAB 5.0 MAT-file, Platform: posix, Created on: Fri May  7 12:45:38 2021"
+              .ljust(116, b" ") + bytes(8) + b"\x00\x01IM" + bytes(64))
+
+
+@pytest.mark.parametrize("name", ["b.mat", "b.csv"])
+@pytest.mark.parametrize("command_name", ["info", "drift", "import"])
+def test_a_matlab_file_is_refused_naming_what_to_give(tmp_path, monkeypatch, name, command_name):
+    """Session 10 T10-6b: a MAT-file (BROAD's data set) was read as a CSV, 'line 1 holds a
+    byte that is not UTF-8 text … fix or remove that line', its name without the folder given."""
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / name).write_bytes(MAT_HEADER)
+    monkeypatch.chdir(tmp_path)
+    args = [command_name, f"p/{name}"] + (["-o", "out.mcap"] if command_name == "import" else [])
+    proc = run_here(*args, check=False)
+    assert_one_line_error(proc, f"p/{name}: a MATLAB MAT-file, which imucal does not read",
+                          "a CSV with the columns t, ax, ay, az, gx, gy, gz")
+    assert "UTF-8" not in proc.stderr and proc.returncode == 2

@@ -109,3 +109,21 @@ def refuse_compressed(path: str | Path) -> None:
     raise ImucalError(f"{path}: the file is {fmt}-compressed, and imucal does not read "
                       f"archives: unpack it first ({command.format(name=name)}) and give the "
                       "unpacked file")
+
+
+def is_matlab(b: bytes) -> bool:
+    """A MATLAB MAT-file (level 5 or 7.3): its 116-byte text header opens 'MATLAB 5.0 MAT-file'
+    (7.3: 'MATLAB 7.3 MAT-file', HDF5 after it)."""
+    return b.startswith(b"MATLAB ") and b"MAT-file" in b[:24]
+
+
+def refuse_foreign(path: str | Path) -> None:
+    """Refuse a file of a format no reader takes but its magic names (a MATLAB MAT-file, as
+    data sets such as BROAD ship): read as a CSV it would be "a byte that is not UTF-8 text
+    … fix or remove that line", no fix for it (session 10 T10-6b)."""
+    b = head(path, 64)
+    if b and is_matlab(b):
+        raise ImucalError(f"{path}: a MATLAB MAT-file, which imucal does not read: write its "
+                          "IMU samples to a CSV with the columns t, ax, ay, az, gx, gy, gz "
+                          "(docs/conventions.md §3.1; in Python scipy.io.loadmat, then "
+                          "numpy.savetxt) and give that")

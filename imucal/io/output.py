@@ -214,9 +214,10 @@ def check_input_file(path: str | Path) -> None:
     if stat.S_ISDIR(mode):
         return
     if stat.S_ISREG(mode):
-        from imucal.io.file_magic import refuse_compressed
+        from imucal.io.file_magic import refuse_compressed, refuse_foreign
 
         refuse_compressed(path)
+        refuse_foreign(path)
         return
     raise ImucalError(f"{path}: {_special_kind(mode)}, not a regular file: imucal reads a "
                       "recording from a file (copy it into one first)")
