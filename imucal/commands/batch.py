@@ -224,20 +224,6 @@ _WARNINGS_WIDTH = 5
 """The column counting each file's warnings."""
 
 
-def shown_names(files: list[str]) -> dict[str, str]:
-    """Each file as the table shows it: its name, or as many of its last folders as tell it
-    from the others of that name (``a/flight.mcap``, ``b/flight.mcap``: session 10 T10-6c)."""
-    parts = {f: Path(f).parts for f in files}
-    out = {}
-    for f in files:
-        k = 1
-        while k < len(parts[f]) and any(g != f and parts[g][-k:] == parts[f][-k:]
-                                        for g in files):
-            k += 1
-        out[f] = str(Path(*parts[f][-k:])) if parts[f] else f
-    return out
-
-
 def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, float, str]]]
            ) -> tuple[Table, int]:
     """The summary table, a column per group of display columns (one, or an x/y/z triple shown
@@ -247,13 +233,12 @@ def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, fl
     from imucal.batch.summary import row_warnings
 
     flagged = {(o["board"], o["parameter"]) for o in doc["outliers"]}
-    shown = shown_names([row["file"] for row in doc["results"]])
     rows = []
     for row in doc["results"]:
         board = row["batch"]["board"]["id"]
         warned = str(len(row_warnings(row)) or "")
         if not row["ok"]:
-            rows.append([escape(board), escape(shown[row["file"]]), warned,
+            rows.append([escape(board), escape(Path(row["file"]).name), warned,
                          "[red]failed[/]", *[""] * (len(groups) - 1)])
             continue
         cells = []
@@ -265,7 +250,7 @@ def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, fl
                 cell = "—" if v is None else fmt % ((v - off) * scale)
                 lines.append(f"[bold red]{cell} ![/]" if (board, key) in flagged else cell)
             cells.append("\n".join(lines))
-        rows.append([escape(board), escape(shown[row["file"]]), warned, *cells])
+        rows.append([escape(board), escape(Path(row["file"]).name), warned, *cells])
     t = Table(title=title, title_justify="left")
     t.add_column("board", overflow="fold", min_width=_NAME_MIN)
     t.add_column("file", overflow="fold", min_width=_NAME_MIN)
