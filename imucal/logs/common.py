@@ -206,7 +206,7 @@ def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[
         raise ImucalError(f"{file}: no IMU data with both accelerometer and gyro (it holds: "
                           f"{listing or 'nothing'}); log the IMU topics and record again")
     if sel.imu is None and sel.topic is None:
-        return max(full, key=lambda s: (round(s.rate_hz, 1), s.samples, s.instance is not None))
+        return _first_best(full)
     pick = [s for s in full if s.matches(sel)]
     if not pick:
         avail = "; ".join(f"{s.label} ({s.samples} samples, {s.rate_hz:.1f} Hz)" for s in full)
@@ -217,7 +217,26 @@ def choose(sources: list[Source], sel: SourceSelection, file: str, topics: list[
             raise ImucalError(f"{file}: {what} names a source that cannot be read: "
                               f"{_damage_listing(hit)}; the readable ones: {avail}")
         raise ImucalError(f"{file}: no IMU source matches {what}; it has: {avail}")
-    return max(pick, key=lambda s: (round(s.rate_hz, 1), s.samples))
+    return _first_best(pick)
+
+
+SPAN_TIE = (0.01, 10)
+"""Sources of the top rate whose spans fall short of the longest by at most 1 % of it or 10
+sample periods (damage at an end of a short log) are tied."""
+
+
+def _first_best(full: list[Source]) -> Source:
+    """The highest-rate source (to 0.1 Hz); among those, the ones that span the recording (at
+    most :data:`SPAN_TIE` less than the longest: an IMU that failed early is not one); among those,
+    a physical instance before a combined stream, then the lowest instance, then the first
+    listed. Not the sample count: damage that costs one instance a sample must not switch the
+    read to another sensor (session 10, T10-2: IMU 44, IMU2 45 samples)."""
+    top = max(round(s.rate_hz, 1) for s in full)
+    best = [s for s in full if round(s.rate_hz, 1) == top]
+    span = max(s.duration_s for s in best)
+    short = max(SPAN_TIE[0] * span, SPAN_TIE[1] / top if top > 0 else 0.0)
+    best = [s for s in best if s.duration_s >= span - short]
+    return min(best, key=lambda s: (s.instance is None, s.instance or 0))
 
 
 def cut_in_definitions(file: str, size: int, defines: list[str] | None = None) -> ImucalError:
