@@ -224,6 +224,25 @@ _WARNINGS_WIDTH = 5
 """The column counting each file's warnings."""
 
 
+def shown_names(files: list[str]) -> dict[str, str]:
+    """Each file as the table's file column shows it: its name, or as many of its path's last
+    parts as tell it from the others (fleet/a/flight.mcap and fleet/b/flight.mcap show as
+    a/flight.mcap and b/flight.mcap, not flight.mcap twice)."""
+    parts = {f: Path(f).parts or (f,) for f in files}
+    k = dict.fromkeys(files, 1)
+    while True:
+        shown = {f: str(Path(*parts[f][-k[f]:])) for f in files}
+        seen: dict[str, list[str]] = {}
+        for f in dict.fromkeys(files):
+            seen.setdefault(shown[f], []).append(f)
+        grow = [f for same in seen.values() if len(same) > 1 for f in same
+                if k[f] < len(parts[f])]
+        if not grow:
+            return shown
+        for f in grow:
+            k[f] += 1
+
+
 def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, float, str]]]
            ) -> tuple[Table, int]:
     """The summary table, a column per group of display columns (one, or an x/y/z triple shown
@@ -233,12 +252,13 @@ def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, fl
     from imucal.batch.summary import row_warnings
 
     flagged = {(o["board"], o["parameter"]) for o in doc["outliers"]}
+    shown = shown_names([str(r["file"]) for r in doc["results"]])
     rows = []
     for row in doc["results"]:
         board = row["batch"]["board"]["id"]
         warned = str(len(row_warnings(row)) or "")
         if not row["ok"]:
-            rows.append([escape(board), escape(Path(row["file"]).name), warned,
+            rows.append([escape(board), escape(shown[str(row["file"])]), warned,
                          "[red]failed[/]", *[""] * (len(groups) - 1)])
             continue
         cells = []
@@ -250,7 +270,7 @@ def _table(title: str, doc: dict[str, Any], groups: list[list[tuple[str, str, fl
                 cell = "—" if v is None else fmt % ((v - off) * scale)
                 lines.append(f"[bold red]{cell} ![/]" if (board, key) in flagged else cell)
             cells.append("\n".join(lines))
-        rows.append([escape(board), escape(Path(row["file"]).name), warned, *cells])
+        rows.append([escape(board), escape(shown[str(row["file"])]), warned, *cells])
     t = Table(title=title, title_justify="left")
     t.add_column("board", overflow="fold", min_width=_NAME_MIN)
     t.add_column("file", overflow="fold", min_width=_NAME_MIN)
