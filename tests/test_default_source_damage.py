@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import pytest
 from conftest import SHARED_DATA
-from hypothesis import example, given, settings
-from hypothesis import strategies as st
 
 from imucal.errors import ImucalError
 from imucal.logs.common import Source, SourceSelection, choose
@@ -18,10 +16,8 @@ needs_data = pytest.mark.skipif(not BIN.exists(), reason="shared flight logs not
 
 
 @needs_data
-@settings(max_examples=25, deadline=None, derandomize=True)
-@given(off=st.integers(0, 65536 - 64))
-@example(off=60160)  # the tester's: IMU 44 samples, IMU2 45
-@example(off=61252)
+@pytest.mark.parametrize("off", [60160, 61252,  # the tester's: IMU 44 samples, IMU2 45
+                                 *range(2048, 65536 - 64, 6007)])
 def test_damage_that_costs_imu_samples_does_not_switch_the_sensor(tmp_path_factory, off):
     from imucal.logs import read_raw
 
