@@ -64,6 +64,8 @@ def test_the_magics_module_stays_light():
     ("test.BIN", "bin_as.ulg", "dataflash"),   # was "cut short … copy the whole log again"
     ("sample_log_small.ulg", "ulg_as.bin", "ulog"),
     ("test.BIN", "bin_as.mcap", "dataflash"),
+    ("sample_log_small.ulg", "ulg_as.bag", "ulog"),  # a bag's suffix: not routed to rosbags
+    ("test.BIN", "bin_as.db3", "dataflash"),
 ])
 def test_a_flight_log_under_another_suffix_reads_as_itself(tmp_path, src, name, kind):
     from imucal.io.load import input_kind, load_imu
@@ -254,20 +256,6 @@ def test_a_bag_under_another_name_reads_as_itself(tmp_path, bags, src, name):
     assert np.allclose(d.t, (t - _T0_NS) * 1e-9, rtol=0, atol=1e-9)
     proc = run_here("info", str(renamed), "--json")
     assert proc.returncode == 0 and '"samples": 300' in proc.stdout
-
-
-@needs_data
-@pytest.mark.parametrize(("src", "name", "kind"), [
-    ("sample_log_small.ulg", "ulg_as.bag", "ulog"),
-    ("test.BIN", "bin_as.db3", "dataflash"),
-])
-def test_a_flight_log_under_a_bag_suffix_reads_as_itself(tmp_path, src, name, kind):
-    from imucal.io.load import input_kind, load_imu
-
-    renamed = tmp_path / name
-    shutil.copyfile(FLIGHT / src, renamed)
-    assert input_kind(renamed) == kind
-    _same(load_imu(renamed), load_imu(FLIGHT / src))
 
 
 def test_a_session_under_a_bag_suffix_reads_as_a_session(tmp_path):
