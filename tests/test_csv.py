@@ -134,7 +134,10 @@ def test_attitude_csv_round_trip(tmp_path):
 
 
 def _rows(n: int) -> list[str]:
-    return [f"{k * 0.01:.6f},0.1,0.2,9.8,0.001,0.002,0.003,25.0211765\n" for k in range(n)]
+    """Still rows whose accelerometer and gyro vary by a few counts, as a live sensor's do (a sensor
+    that reads one value on every row is refused: tests/test_dead_sensor.py)."""
+    return [f"{k * 0.01:.6f},{0.1 + 0.001 * (k % 3):.3f},0.2,9.8,{0.001 + 0.0001 * (k % 5):.4f},"
+            "0.002,0.003,25.0211765\n" for k in range(n)]
 
 
 def test_a_last_line_without_its_newline_is_dropped_and_named(tmp_path):
