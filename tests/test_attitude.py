@@ -526,7 +526,7 @@ def test_fuse_json_bias_over_time_and_sweep_time_constants(flight_session):
 
 
 def test_scalar_quaternion_kernels_equal_the_array_api():
-    from imucal.algo.quaternion_kernels import q_exp, q_mul, q_rotate
+    from imucal.algo.quaternion_kernels import q_exp, q_mul, q_normalize, q_rotate
 
     rng = np.random.default_rng(5)
     a = quat.normalize(rng.normal(size=(50, 4)))
@@ -538,6 +538,8 @@ def test_scalar_quaternion_kernels_equal_the_array_api():
     assert np.allclose([q_rotate(*x, *y) for x, y in zip(a, v, strict=True)], quat.rotate(a, v),
                        rtol=0, atol=1e-14)
     assert np.allclose([q_exp(*x) for x in r], quat.from_rotvec(r), rtol=0, atol=1e-15)
+    raw = 3.0 * rng.normal(size=(50, 4))
+    assert np.allclose([q_normalize(*x) for x in raw], quat.normalize(raw), rtol=0, atol=1e-15)
 
 
 @pytest.fixture(scope="module")

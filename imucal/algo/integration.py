@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from imucal._numba import njit
-from imucal.algo.quaternion_kernels import q_exp, q_mul, q_rotate
+from imucal.algo.quaternion_kernels import q_exp, q_mul, q_normalize, q_rotate
 
 
 def _integrate_plain(rates, t, starts, ends, out):
@@ -61,11 +61,7 @@ def _integrate(rates, t, starts, ends, out):
             wz = 0.5 * (rates[k, 2] + rates[k + 1, 2]) * dt
             dw, dx, dy, dz = q_exp(wx, wy, wz)
             qw, qx, qy, qz = q_mul(qw, qx, qy, qz, dw, dx, dy, dz)
-        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        out[s, 0] = qw / n
-        out[s, 1] = qx / n
-        out[s, 2] = qy / n
-        out[s, 3] = qz / n
+        out[s, 0], out[s, 1], out[s, 2], out[s, 3] = q_normalize(qw, qx, qy, qz)
 
 
 def integrate_segments(rates: np.ndarray, t: np.ndarray, starts: np.ndarray,
@@ -219,11 +215,7 @@ def _integrate_jacobian(rates, t, starts, ends, m, q_out, jac_out):
                 jac_out[s, 2, 3 * b + 2] += cz * vz
             dw, dx, dy, dz = q_exp(rx, ry, rz)
             qw, qx, qy, qz = q_mul(qw, qx, qy, qz, dw, dx, dy, dz)
-        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        q_out[s, 0] = qw / n
-        q_out[s, 1] = qx / n
-        q_out[s, 2] = qy / n
-        q_out[s, 3] = qz / n
+        q_out[s, 0], q_out[s, 1], q_out[s, 2], q_out[s, 3] = q_normalize(qw, qx, qy, qz)
 
 
 def integrate_segments_jacobian(rates: np.ndarray, t: np.ndarray, starts: np.ndarray,

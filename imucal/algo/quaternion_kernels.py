@@ -1,9 +1,10 @@
 """Scalar quaternion operations for compiled kernels (numba): the one copy of the Hamilton
-product, the rotation of a vector and the exponential map that every compiled recursion uses.
+product, the rotation of a vector, the normalisation and the exponential map that every compiled
+recursion uses.
 
 Quaternions are four floats (w, x, y, z), scalar first (docs/conventions.md §2). Each function
 equals its array counterpart in :mod:`imucal.algo.quaternion` (``multiply``, ``rotate``,
-``from_rotvec``); a test keeps them equal. Array code uses that module, not this one.
+``normalize``, ``from_rotvec``); a test keeps them equal. Array code uses that module, not this one.
 """
 
 from __future__ import annotations
@@ -30,6 +31,13 @@ def q_rotate(qw: float, qx: float, qy: float, qz: float, vx: float, vy: float, v
     tz = 2.0 * (qx * vy - qy * vx)
     return (vx + qw * tx + qy * tz - qz * ty, vy + qw * ty + qz * tx - qx * tz,
             vz + qw * tz + qx * ty - qy * tx)
+
+
+@njit(cache=True, nogil=True)
+def q_normalize(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float, float]:
+    """q / |q| (``quaternion.normalize``)."""
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return qw / n, qx / n, qy / n, qz / n
 
 
 @njit(cache=True, nogil=True)

@@ -63,6 +63,7 @@ from imucal._numba import njit
 from imucal.algo import quaternion as quat
 from imucal.algo.attitude import kernels
 from imucal.algo.attitude.gyro_integration import _strapdown, strapdown
+from imucal.algo.quaternion_kernels import q_normalize
 from imucal.errors import ImucalError
 
 
@@ -158,9 +159,7 @@ def _drift_sums(q, dt, weights, nodes, out):
                 for b in range(3):
                     out[j, w, a, b] = 0.0
         for k in range(nodes[j], nodes[j + 1]):
-            qw, qx, qy, qz = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
-            nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-            qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+            qw, qx, qy, qz = q_normalize(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
             r00 = 1 - 2 * (qy * qy + qz * qz)
             r01 = 2 * (qx * qy - qw * qz)
             r02 = 2 * (qx * qz + qw * qy)

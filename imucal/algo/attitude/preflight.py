@@ -31,7 +31,7 @@ import numpy as np
 
 from imucal._numba import njit
 from imucal.algo import quaternion as quat
-from imucal.algo.quaternion_kernels import q_exp, q_mul, q_rotate
+from imucal.algo.quaternion_kernels import q_exp, q_mul, q_normalize, q_rotate
 
 
 @dataclass(frozen=True)
@@ -90,8 +90,7 @@ def _loop(gyr, acc, t, tc, zeta, q0, out_q, out_d):
         u1 = 2.0 * zeta * w * e1 + ry
         cw, cx, cy, cz = q_exp(u0 * dt, u1 * dt, 0.0)
         qw, qx, qy, qz = q_mul(cw, cx, cy, cz, qw, qx, qy, qz)
-        m = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        qw, qx, qy, qz = qw / m, qx / m, qy / m, qz / m
+        qw, qx, qy, qz = q_normalize(qw, qx, qy, qz)
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = qw, qx, qy, qz
         out_d[k, 0], out_d[k, 1], out_d[k, 2] = d0, d1, d2
 
