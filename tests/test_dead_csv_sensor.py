@@ -59,6 +59,6 @@ def test_a_csv_gyro_reading_zero_is_warned(tmp_path, still_csv, command):
 
 
 def test_no_doubt_about_an_exported_csv(still_csv):
-    from imucal.io.load import dead_csv_sensors, load_imu
+    from imucal.io.load import dead_sensors, load_imu
 
-    assert dead_csv_sensors(load_imu(still_csv)) == []
+    assert dead_sensors(load_imu(still_csv)) == []

@@ -381,17 +381,18 @@ def dead_accelerometer_error(data: ImuData) -> str | None:
     sample (an MPU-6050 left asleep reads 0, so do an unpowered chip and a stuck I2C bus; a
     calibration makes that constant another). With no gravity direction the tilt filters
     return a level attitude that was never measured and the quaternion filter and the smoother
-    divide by its zero norm (tester10's T10-8), so every method is refused here, once. None when
-    it varies (or there are too few samples to tell)."""
-    a = data.accel
-    if len(a) < 10 or np.ptp(a, axis=0).any():
+    divide by its zero norm (tester10's T10-8), so every method is refused here, once. The test
+    and the cause are the loader's (:func:`imucal.io.load.dead_sensors`, ``not_measuring``),
+    named as for a sensor that reads 0, whatever a calibration made of the zeros. None when it
+    varies (or there are too few samples to tell)."""
+    from imucal.io.load import dead_sensors, not_measuring
+
+    if "accelerometer" not in dict(dead_sensors(data)):
         return None
-    value = ", ".join(f"{v:.4g}" for v in a[0])
+    value = ", ".join(f"{v:.4g}" for v in data.accel[0])
     return (f"{data.shown}: the accelerometer reads the same value on every sample ({value} "
-            "m/s²): it is not measuring (an MPU-6050 left asleep, as it powers up, reads 0; so "
-            "does a sensor unpowered or on a stuck I2C bus), and without gravity no method has "
-            "an attitude to find; wake the sensor (write 0 to PWR_MGMT_1), check the wiring and "
-            "record again")
+            f"m/s²), and without gravity no method has an attitude to find: "
+            f"{not_measuring(True)}")
 
 
 def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,

@@ -336,14 +336,14 @@ def dead_sensor_doubt(session: Session) -> str | None:
     zero = not raw[0, [c for name, cols in (("accelerometer", (0, 1, 2)), ("gyro", (4, 5, 6)))
                        if name in dead for c in cols]].any()
     return (f"the {what} read the same counts in every sample ({values}): "
-            f"{_not_measuring(zero)}")
+            f"{not_measuring(zero)}")
 
 
 ASLEEP = ("an MPU-6050 left asleep reads 0: it powers up with PWR_MGMT_1 (0x6B) = 0x40, and "
           "the sketch must write 0 there to wake it")
 
 
-def _not_measuring(zero: bool) -> str:
+def not_measuring(zero: bool) -> str:
     """The cause and fix of a sensor whose every sample is one value (0: ``zero``)."""
     causes = (f"{ASLEEP}; or it is unpowered, not wired, or a logger filled a missing column"
               if zero else "unpowered, a stuck I2C bus, or another device at its address")
@@ -351,7 +351,7 @@ def _not_measuring(zero: bool) -> str:
             "nothing in these samples is a measurement")
 
 
-def dead_csv_sensors(data: ImuData) -> list[tuple[str, bool]]:
+def dead_sensors(data: ImuData) -> list[tuple[str, bool]]:
     """(sensor, all zero) of each of a CSV's sensors whose three columns hold one value each on
     every sample: no sensor's noise leaves its value alone for two samples running."""
     import numpy as np
@@ -471,10 +471,10 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
     from imucal.mpu6050 import G0
 
     u = units or CsvUnits()
-    for sensor, zero in dead_csv_sensors(data):
+    for sensor, zero in dead_sensors(data):
         reads = "exactly 0" if zero else "one value"
         said = (f"{path}: the {sensor} reads {reads} on all {data.n:,} samples: "
-                f"{_not_measuring(zero)}")
+                f"{not_measuring(zero)}")
         if sensor == "accelerometer" and zero:  # no unit or range turns 0 into 1 g: refused
             raise ImucalError(said)  # as not measuring, not as read in the wrong unit
         data.load_warnings.append(said)  # (a noise-free simulation's: warned, as a session's)
