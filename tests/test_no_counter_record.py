@@ -50,13 +50,19 @@ def _damage_first_chunk(path, out):
     out.write_bytes(bytes(data))
 
 
-def test_a_lost_first_chunk_without_the_record_says_what_it_cannot_count(tmp_path, no_record):
+def _read_with_first_chunk_damaged(tmp_path):
+    """The dropout session written in blocks, read with its first chunk damaged: (the counter
+    written, the session read, the warnings)."""
     counter, dev, log = _with_dropouts()
-    path = tmp_path / "old.mcap"
+    path = tmp_path / "written.mcap"
     write(path, counter, dev, log, "blocks")
     bad = tmp_path / "bad.mcap"
     _damage_first_chunk(path, bad)
-    s, warned = read_warned(bad)
+    return (counter, *read_warned(bad))
+
+
+def test_a_lost_first_chunk_without_the_record_says_what_it_cannot_count(tmp_path, no_record):
+    counter, s, warned = _read_with_first_chunk_damaged(tmp_path)
     lost = len(counter) - s.samples
     # the sequence counts the samples written before the first sound one; the device's own 4
     # dropouts among them only the record could count: said, not silently left out
@@ -104,11 +110,6 @@ def test_sequence_numbers_that_count_nothing_are_said(tmp_path, no_record, monke
 
 
 def test_a_file_with_the_record_keeps_counting_the_dropouts(tmp_path):
-    counter, dev, log = _with_dropouts()
-    path = tmp_path / "new.mcap"
-    write(path, counter, dev, log, "blocks")
-    bad = tmp_path / "bad.mcap"
-    _damage_first_chunk(path, bad)
-    s, warned = read_warned(bad)
+    counter, s, warned = _read_with_first_chunk_damaged(tmp_path)
     assert s.dropped == 7 + len(counter) - s.samples  # the 4 inside the lost chunk counted
     assert not any("imucal.counter" in w for w in warned)
