@@ -664,6 +664,17 @@ def _print_rows(title: str, rows: list[tuple[str, dict]]) -> dict:
         print(f"  floor-adjusted yaw (NOT the strict yaw targets above, which stand): yaw ≤ "
               f"max(VQF's yaw, the method's own yaw with the true bias) — quaternion vs VQF "
               f"{fq}/{len(rows)}, smoother vs offline VQF {fs}/{len(rows)} cases")
+        # Whether the per-case yaw target can be met at all: the same filter told the bias'
+        # whole deterministic part (its start and its temperature coefficient, the truth)
+        # still has the gyro's rate random walk to meet; where VQF's yaw is below that, VQF's
+        # estimate went the random walk's way, which no estimate of the bias can know.
+        for who, own, peer, key in (("quaternion filter", "oracle", "vqf", "VQF's"),
+                                    ("smoother", "oracle_s", "vqf-offline", "offline VQF's")):
+            lose = [name for name, row in rows if row[own] > row[peer][1]]
+            print(f"  the {who} told the true bias (start and temperature coefficient exact; "
+                  f"only the rate random walk unknown): yaw ≤ {key} in "
+                  f"{len(rows) - len(lose)}/{len(rows)} cases"
+                  + (f"; above it in {', '.join(lose)}" if lose else ""))
     print("quaternion filter per case: yaw drift against VQF's"
           + (" and the same filter's with the true bias (the floor a bias estimate is judged "
              "against)" if rows[0][1]["oracle"] is not None else "")
