@@ -39,8 +39,10 @@ from imucal.commands.common import (
     load_input,
     naming_input,
     print_json,
+    print_log_source,
     warn,
     with_load_warnings,
+    with_log_source,
 )
 from imucal.errors import ImucalError
 
@@ -187,6 +189,7 @@ def calibrate_cmd(
     obj = result.to_json()
     from imucal.logs.common import calibration_in_frd, is_frd_log
 
+    obj = with_log_source(obj, data)  # the file says which IMU of a log it calibrates
     if is_frd_log(data):  # for the flight controller: the same calibration for FRD readings
         obj["log_frame"] = calibration_in_frd(obj)
     if export is CalibrationExport.I2CDEVLIB:
@@ -203,7 +206,7 @@ def calibrate_cmd(
     if json_out:
         print_json(with_load_warnings(obj, data))
         return
-    _print_table(result, obj)
+    _print_table(result, obj, data)
     if output is not None:
         console.print(f"[green]wrote[/] {escape(str(output))}")
 
@@ -257,7 +260,7 @@ def _pm(v: float, s: float | None, fmt: str) -> str:
     return (fmt % v) + ("" if s is None or not np.isfinite(s) else (" ± " + fmt % s))
 
 
-def _print_table(r, obj: dict) -> None:
+def _print_table(r, obj: dict, data) -> None:
     g0 = mpu6050.G0
     name = obj["accel"]["model_name"]
     t = Table(title=f"{escape(str(r.source))}: {r.method}-position calibration, {name}, "
@@ -275,6 +278,7 @@ def _print_table(r, obj: dict) -> None:
         _pm(math.degrees(r.accel_angles[i]), None if s is None else math.degrees(s[6 + i]),
             "%.3f") for i in range(3)])
     console.print(t)
+    print_log_source(data)
     console.print(f"  |a| − g residual RMS: {r.residual_before * 1e3:.2f} mm/s² before → "
                   f"{r.residual_after * 1e3:.2f} mm/s² after ({r.samples_used:,} samples)")
     console.print(f"  model: {r.model_reason}")

@@ -188,9 +188,41 @@ def naming_input(data: ImuData) -> Iterator[None]:
 def with_load_warnings(obj: dict, data: ImuData | None) -> dict:
     """``obj`` with the input's warnings (a truncated or damaged session or log, a calibration
     used outside its temperatures; ``data`` None: none) first in its "warnings" list, which it
-    then always has: what stderr said, for --json readers too."""
+    then always has: what stderr said, for --json readers too; and with ``log_source``, the
+    flight-log source read (null for a session or a CSV): :func:`with_log_source`."""
     loaded = data.load_warnings if data is not None else []
-    return {**obj, "warnings": [*loaded, *obj.get("warnings", [])]}
+    return {**with_log_source(obj, data), "warnings": [*loaded, *obj.get("warnings", [])]}
+
+
+def with_log_source(obj: dict, data: ImuData | None) -> dict:
+    """``obj`` with ``log_source``: which source (and instance) of a flight log the figures
+    are of, as `info` and `import` word it (``ArduPilot DataFlash:IMU2[1]``; null for a
+    session or a CSV; docs/flight-logs.md, "Sources and the choice among them")."""
+    from imucal.logs.common import log_source
+
+    return {**obj, "log_source": log_source(data)}
+
+
+def log_source_line(data: ImuData | None) -> str | None:
+    """The human output's line naming the flight-log source read (``  source: PX4
+    ULog:sensor_combined (the log holds 4 IMU sources: …)``), None for a session or a CSV:
+    the same words as `info`'s ``source`` row, printed by every command that reads a log."""
+    from imucal.logs.common import log_source
+
+    src = log_source(data)
+    if src is None or data is None:
+        return None
+    held = len((data.log_info or {}).get("sources") or [])
+    more = (f" (the log holds {held} IMU sources: `imucal info {data.name}` lists them, "
+            "--topic / --imu choose one)" if held > 1 else "")
+    return f"  source: {src}{more}"
+
+
+def print_log_source(data: ImuData | None) -> None:
+    """Print :func:`log_source_line` when the input is a flight log."""
+    line = log_source_line(data)
+    if line is not None:
+        console.print(escape(line))
 
 
 def print_json(obj) -> None:

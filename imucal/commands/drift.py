@@ -32,6 +32,7 @@ from imucal.commands.common import (
     load_input,
     naming_input,
     print_json,
+    print_log_source,
     warn,
     with_load_warnings,
 )
@@ -82,6 +83,7 @@ def drift_cmd(
     from imucal.api import drift
     from imucal.io.kalibr import write_kalibr_yaml
     from imucal.io.output import atomic_output, check_outputs
+    from imucal.logs.common import log_source
 
     check_outputs({"--kalibr": kalibr}, [session, calibration], force=force, json=json_out)
     settings = DriftSettings(clip=ClipSettings(window, clip, basic.value), tau_spacing=tau.value,
@@ -94,7 +96,7 @@ def drift_cmd(
         warn(w)
     obj = result.to_json()
     if kalibr is not None:
-        note = f"from {data.name}"
+        note = f"from {data.name}" + ("" if (src := log_source(data)) is None else f" ({src})")
         if result.dlpf_cfg is not None:
             note += f"; DLPF_CFG {result.dlpf_cfg} (check its bandwidth against update_rate)"
         else:
@@ -105,7 +107,7 @@ def drift_cmd(
     if json_out:
         print_json(with_load_warnings(obj, data))
         return
-    _print(result)
+    _print(result, data)
     if kalibr is not None:
         console.print(f"[green]wrote[/] {escape(str(kalibr))}")
 
@@ -114,9 +116,10 @@ def _fmt(v, scale: float, fmt: str) -> str:
     return "—" if v is None else fmt % (v * scale)
 
 
-def _print(r) -> None:
+def _print(r, data) -> None:
     console.print(f"{escape(str(r.source))}: {r.samples:,} samples, {duration_text(r.duration_s)} at "
                   f"{r.rate_hz:.2f} Hz, {r.dropped} dropped in {r.segments} segment(s)")
+    print_log_source(data)
     rows = {
         "gyro": [("mean (bias), deg/s", "mean", 180 / math.pi, "%.4f"),
                  ("clipped mean, deg/s", "clipped_mean", 180 / math.pi, "%.4f"),

@@ -43,6 +43,7 @@ from imucal.commands.common import (
     load_input,
     load_reference,
     print_json,
+    print_log_source,
     warn,
     with_load_warnings,
 )
@@ -191,6 +192,7 @@ def fuse_cmd(
         print_json(with_load_warnings(obj, data))
         return
     console.print(f"{escape(data.name)}: {result.method}, {data.n:,} samples over {data.duration_s:.1f} s")
+    print_log_source(data)
     for n in result.notes:  # under the header line they are about (session 5, N8)
         console.print(f"  note: {escape(str(n))}")
     if rmse is not None:
@@ -372,6 +374,7 @@ def sweep_cmd(
         row.append(f"{res.scores[i]:.3f}{mark}")
         t.add_row(*row)
     console.print(t)
+    print_log_source(data)
     if name == "complementary":
         tc = res.best_time_constant_s
         keep = (f"use --time-constant {tc:.3g} to keep it at another rate"

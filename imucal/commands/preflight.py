@@ -13,8 +13,10 @@ from imucal.commands.common import (
     load_input,
     naming_input,
     print_json,
+    print_log_source,
     warn,
     with_load_warnings,
+    with_log_source,
 )
 
 
@@ -30,7 +32,7 @@ def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
                       imu=imu, topic=topic, truth=False)  # never compared against truth
     with naming_input(data):
         res = preflight_calibration(data, base=base, latitude_deg=latitude)
-    obj = res.to_json()
+    obj = with_log_source(res.to_json(), data)  # the file says which IMU of a log it is
     if output is not None:
         with atomic_output(output) as tmp:
             write_calibration(tmp, obj)
@@ -43,6 +45,7 @@ def preflight_cmd(session: Path, output: Path | None, calibration: Path | None,
         console.print(f"  note: {escape(n)}")
     console.print(f"{escape(data.name)}: pre-flight gyro calibration over {res.seconds:.1f} s "
                   f"({res.still_fraction:.0%} still)")
+    print_log_source(data)
     deg = np.degrees
     at = "" if res.temperature_c is None else f", {res.temperature_c:.1f} °C"
     console.print(f"  residual gyro bias at the end (take-off{at}), deg/s: " + ", ".join(

@@ -25,6 +25,7 @@ from imucal.commands.common import (
     console,
     load_input,
     print_json,
+    print_log_source,
     warn,
     with_load_warnings,
 )
@@ -188,13 +189,13 @@ def tempcal_cmd(
         # "warnings": what stderr said (the input's, then the fit's; the file keeps the fit's)
         print_json(with_load_warnings({**obj, "warnings": list(result.warnings)}, data))
         return
-    _print(result)
+    _print(result, data)
     written = [str(p) for p in (output, ardupilot, px4) if p is not None]
     if written:
         console.print(f"[green]wrote[/] {', '.join(written)}")
 
 
-def _print(r) -> None:
+def _print(r, data) -> None:
     lo, hi = r.valid_range_c
     rate = "" if math.isnan(r.rise_rate_c_per_min) else \
         f"{r.rise_rate_c_per_min:+.2f} °C/min on average, "
@@ -203,6 +204,7 @@ def _print(r) -> None:
                   f"samples in {r.gyro.bins.temp_c.size} bins of {r.settings.bin_width_c:g} °C; "
                   f"correction relative to {r.reference_temperature_c:.2f} °C"
                   + (" (the input calibration's temperature)" if r.static is not None else ""))
+    print_log_source(data)
     sp = r.spread()
     t = Table(title="bias against temperature", title_justify="left")
     for c in ("", "order", "residual RMS", "spread before", "spread after", "reduction"):

@@ -327,6 +327,15 @@ def is_frd_log(data) -> bool:
     return data.log_info is not None and data.log_info.get("frame") == FRD_FRAME_NOTE
 
 
+def log_source(data) -> str | None:
+    """The flight-log source ImuData was read from, worded as `info`'s ``source`` row and
+    `import`'s summary word it (``<format>:<label>``: ``PX4 ULog:sensor_combined``,
+    ``ArduPilot DataFlash:IMU2[1]``, ``PX4 ULog:sensor_accel+sensor_gyro[0]``): which of the
+    log's sources, and which instance, a command's figures are of (docs/flight-logs.md). None
+    for a session or a CSV, which hold one stream."""
+    return str(data.source) if data is not None and data.log_info is not None else None
+
+
 def converted_from_frd(data) -> bool:
     """ImuData whose samples were FRD (a PX4/ArduPilot log, or a session imported from one)
     and were converted to the sensor frame: what ``export --frame log`` can convert back."""
