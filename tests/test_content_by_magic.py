@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import bz2
 import gzip
+import json
 import lzma
 import shutil
 import zipfile
@@ -256,6 +257,32 @@ def test_a_bag_under_another_name_reads_as_itself(tmp_path, bags, src, name):
     assert np.allclose(d.t, (t - _T0_NS) * 1e-9, rtol=0, atol=1e-9)
     proc = run_here("info", str(renamed), "--json")
     assert proc.returncode == 0 and '"samples": 300' in proc.stdout
+
+
+@pytest.mark.parametrize(("src", "name", "fmt"), [
+    ("ros1", "r1.bag", "ros1 bag"),   # was "ros2 bag"
+    ("ros1", "r1.dat", "ros1 bag"),   # by its content, not its name
+    ("sqlite", "b.db3", "ros2 bag"),
+    ("mcap", "m.mcap", "ros2 bag"),
+])
+def test_a_bag_is_reported_as_the_ros_version_it_is(tmp_path, bags, src, name, fmt):
+    """`info` (its table and --json), a source's `<format>:` and an import name a ROS 1 bag
+    "ros1 bag" (until session 11 every bag was "ros2 bag"); its samples still read as a bag's:
+    ROS topic kept for --kalibr, stamps sorted."""
+    from imucal.io.load import load_imu
+
+    renamed = tmp_path / name
+    shutil.copyfile(bags[src], renamed)
+    obj = json.loads(run_here("info", str(renamed), "--json").stdout)
+    assert obj["format"] == obj["log"]["format"] == fmt
+    assert obj["source"] == f"{fmt}:/imu{'' if src == 'ros1' else '/data'}[0]"
+    table = run_here("info", str(renamed)).stdout
+    assert f"│ format           │ {fmt} " in table
+    d = load_imu(renamed)
+    assert d.ros_topic == ("/imu" if src == "ros1" else "/imu/data")
+    imported = json.loads(run_here("import", str(renamed), "-o", tmp_path / "s.mcap",
+                                   "--json").stdout)
+    assert imported["source"] == obj["source"] and imported["metadata"]["format"] == fmt
 
 
 def test_a_session_under_a_bag_suffix_reads_as_a_session(tmp_path):

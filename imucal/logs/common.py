@@ -30,6 +30,10 @@ Q_SENSOR_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
 Q_NED_TO_ENU = np.array([0.0, _H, _H, 0.0])
 """π about (1, 1, 0)/√2: (n, e, d) → (e, n, −d)."""
 
+ROS_BAG_FORMATS = ("ros1 bag", "ros2 bag")
+"""The formats a ROS bag reads as (:func:`imucal.logs.rosbag.bag_format`): its samples are the
+ROS topic's, sorted by stamp where the bag recorded them out of order."""
+
 GAP_FACTOR = 1.5
 """A step longer than this many median sample periods is a gap (samples missing)."""
 
@@ -560,7 +564,7 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
     from imucal.io.imu_data import ImuData
 
     t = np.asarray(log.t_s, float)
-    if log.format == "ros2 bag":  # messages may arrive out of stamp order: not damage
+    if log.format in ROS_BAG_FORMATS:  # messages may arrive out of stamp order: not damage
         order = np.argsort(t, kind="stable")
         if np.any(order != np.arange(t.size)):
             log.notes.append("samples were out of time order in the bag; sorted")
@@ -606,7 +610,7 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
         t=t - t[0], accel=log.accel, gyro=log.gyro, temp=log.temp, rate_hz=float(rate),
         source=f"{log.format}:{log.source.label}", name=name, gaps=gaps,
         notes=list(log.warnings) + list(log.notes), log_reference_q=ref, log_info=info,
-        ros_topic=log.source.topic if log.format == "ros2 bag" else None,
+        ros_topic=log.source.topic if log.format in ROS_BAG_FORMATS else None,
     )
 
 

@@ -38,6 +38,13 @@ def storage_kind(path: Path) -> str | None:
     return by_suffix.get(path.suffix.lower())
 
 
+def bag_format(path: Path) -> str:
+    """The format a bag is reported as (`info`'s ``format``, the ``<format>:`` of a source):
+    "ros1 bag" for a ROS 1 bag, by its content (a ``#ROSBAG V2.0`` file, under any name), else
+    "ros2 bag" (a bag folder, a .db3, an MCAP). Until session 11 every bag read "ros2 bag"."""
+    return "ros1 bag" if storage_kind(path) == "rosbag1" else "ros2 bag"
+
+
 def bag_path(path: Path) -> Path:
     """What rosbags opens: the bag directory (a .db3 file's folder, when it holds the bag's
     metadata.yaml), or the file."""
@@ -275,7 +282,7 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
         att_q = d["q"][has_q][:, [3, 0, 1, 2]]  # x y z w → w x y z
     meta = {"format": "ROS bag", "source": src.label, "frame_id": d["frame"]}
     return LogImu(t_s=t, accel=d["accel"], gyro=d["gyro"], temp=None, source=src,
-                  sources=sources, format="ros2 bag",
+                  sources=sources, format=bag_format(bag),
                   frame=f"sensor_msgs/Imu frame {d['frame'] or '(none)'} taken as the sensor "
                   "frame (ROS bodies are FLU: +g on z when level, no conversion)",
                   time_base="header.stamp (ns since the Unix epoch)", attitude_t_s=att_t,
