@@ -315,6 +315,43 @@ def _not_a_choice(exc: Exception) -> str | None:
     return f"{flag} {value}: not a {name}; choose one of {choices}"
 
 
+def _pair_cut_short(exc: Exception, args: list[str]) -> str | None:
+    """click's "Option '--gyro-gm' requires 2 arguments." for an option of several values
+    given its values joined in one (``--gyro-gm 0.05,20`` last on the line), in the words
+    the option's own parser has for that value — what it says where the joined value is not
+    the line's last (``Invalid value for '--gyro-gm': '0.05,20' is not a number: give σ and
+    the correlation time as two numbers separated by a space …``, commands/simulate.py
+    ``_gm_number``); None for any other error, or values the parser takes (then click's words
+    stand: a value is missing)."""
+    name = getattr(exc, "option_name", None)
+    if not name or "requires" not in (getattr(exc, "message", "") or ""):
+        return None
+    cmd = _command_path(args).removeprefix("imucal").strip()
+    if not cmd:
+        return None
+    command = getattr(typer.main.get_command(build_app(modules_for(args))), "commands",
+                      {}).get(cmd)
+    param = next((p for p in getattr(command, "params", ()) if name in getattr(p, "opts", ())),
+                 None)
+    info = getattr(getattr(param, "type_descriptor", None), "parameter_info", None)
+    parser = getattr(info, "parser", None)
+    if param is None or parser is None or getattr(param, "nargs", 1) < 2:
+        return None
+    at = max((i for i, a in enumerate(args) if a == name or a.startswith(name + "=")),
+             default=None)
+    if at is None:
+        return None
+    given = args[at + 1:]
+    if args[at] != name:
+        given = [args[at].split("=", 1)[1], *given]
+    for value in given:
+        try:
+            parser(value)
+        except ValueError as err:
+            return f"Invalid value for '{name}': {err}"
+    return None
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Warnings for users (ImucalWarning) as one line, in the style of every command's own
     warnings (``commands.common.warn``: "warning: …"); library warnings (NumPy's invalid
@@ -401,7 +438,8 @@ def main() -> None:
         if choice is not None:
             print(f"imucal: error: {choice}", file=sys.stderr)
         else:
-            message = _one_line(exc.format_message()).replace(": Value error, ", ": ")
+            message = _pair_cut_short(exc, sys.argv[1:]) or \
+                _one_line(exc.format_message()).replace(": Value error, ", ": ")
             print(f"imucal: error: {message} (`{cmd} --help` lists the options)",
                   file=sys.stderr)
         sys.exit(2)

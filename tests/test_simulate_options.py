@@ -128,6 +128,24 @@ def test_a_gauss_markov_pair_joined_by_a_comma_gets_how_to_write_it(tmp_path, op
     assert helped.stdout.count("SIGMA TAU") == 2, helped.stdout
 
 
+@pytest.mark.parametrize("option", ["--gyro-gm", "--accel-gm"])
+@pytest.mark.parametrize("tail", [["{o}", "0.05,20"], ["{o}=0.05,20"]])
+def test_a_joined_pair_last_on_the_line_gets_how_to_write_it_too(tmp_path, option, tail):
+    """The joined pair as the line's last word left click one value short: "Option
+    '--gyro-gm' requires 2 arguments." (session 10's closing note); it gets the words it gets
+    elsewhere on the line. One value short is still said so."""
+    out = tmp_path / "x.mcap"
+    proc = run_here("simulate", "static", "-o", out, "--duration", "1",
+                    *(t.format(o=option) for t in tail), check=False)
+    assert_one_line_error(proc, f"Invalid value for '{option}': '0.05,20' is not a number: "
+                          "give σ and the correlation time as two numbers separated by a space "
+                          "(e.g. 0.1 0.2), not joined by a comma", "`imucal simulate --help`")
+    assert "requires 2 arguments" not in proc.stderr and not out.exists()
+    short = run_here("simulate", "static", "-o", out, "--duration", "1", option, "0.05",
+                     check=False)
+    assert_one_line_error(short, f"Option '{option}' requires 2 arguments")
+
+
 @pytest.mark.parametrize("duration", ["0.01", "1e-9", "0.015", "0.02"])
 def test_a_duration_under_two_samples_is_refused(tmp_path, duration):
     """Session 9 T9-8: it wrote a 0- or 1-sample session "of −0.0 s" with exit 0, which every
