@@ -73,10 +73,13 @@ def test_a_damaged_field_type_names_the_source_lost(tmp_path):
 @needs_data
 def test_a_ulog_that_lost_sync_is_reported_damaged_not_misconfigured(tmp_path):
     path = _edited(tmp_path, "sample_log_small.ulg", "lostsync.ulg", lambda b: b.pop(32076))
-    proc = run_here("info", path, check=False)
-    assert_one_line_error(proc, "lostsync.ulg", "damaged", "breaks at byte 32079 of 921630",
-                          "in the definitions", "could not be attributed")
-    assert proc.returncode == 2 and "record again" not in proc.stderr
+    proc = run_here("info", path, "--json", check=False)
+    # since session 11 read on from the next valid message after the damage (pyulog's own
+    # resync read no data: it was refused as damaged): every sample, the damage warned
+    assert proc.returncode == 0 and json.loads(proc.stdout)["samples"] == 1298
+    assert "lostsync.ulg: the ULog is corrupt in places (its message sequence breaks at byte " \
+        "32079 of 921630, in the definitions" in proc.stderr
+    assert "record again" not in proc.stderr
     # a whole log that holds no IMU topic keeps its own advice (a cut one: T6-15)
     from test_logs import _df_file
 

@@ -153,6 +153,10 @@ class Scan:
         self.break_topic: tuple[str, int, int] | None = None
         """(topic, instance, type byte) when the message where the sequence breaks is, by its
         id and size, a data message of a subscription (its type byte damaged)."""
+        self.spans: list[tuple[int, int]] = []
+        """(start, end) of each stretch of damaged bytes: from where the message sequence breaks
+        to where a chain of sound messages resumes (or the section ends) — what pyulog must
+        skip to read on from the next valid message (:func:`_past_damage`)."""
         self.straddling: list[tuple[int, int]] = []
         """(offset, message id) of each data message that ends where the message sequence
         breaks, in every section: the damage begins in it or right after it. Its header and
@@ -215,11 +219,13 @@ class Scan:
         pyulog resyncs). Only these are collected: the counts stop at the section's first
         break."""
         while True:
+            broken = pos
             pos += 1
             while pos + 3 <= end and not (data[pos + 2] in MESSAGE_TYPES and
                                           (data[pos] | data[pos + 1] << 8) and
                                           self._chains(data, pos, end)):
                 pos += 1
+            self.spans.append((broken, pos if pos + 3 <= end else end))
             last = -1
             while pos + 3 <= end:
                 size, kind = data[pos] | data[pos + 1] << 8, data[pos + 2]
@@ -301,7 +307,9 @@ class Scan:
     def where(self) -> str:
         if self.break_at is None:
             return ""
-        part = "in the definitions, before any data" if self.before_data else "in the data"
+        part = ("in the data" if not self.before_data else
+                "at the start of the data, before its first data message" if self.subs else
+                "in the definitions, before any data")
         what = ""
         if self.break_topic is not None:
             topic, inst, kind = self.break_topic
@@ -437,6 +445,58 @@ def _scan(path: Path) -> Scan:
             return Scan(m, starts)
 
 
+FILLER_TYPE = 0x7E
+"""The type of the messages :func:`_past_damage` writes over damaged bytes: no ULog type
+(MESSAGE_TYPES), so pyulog skips each by its size as a message type newer than it knows,
+without calling it corruption."""
+FILLER_MAX = 10000
+"""pyulog takes a message longer than this for corruption: the largest filler message body."""
+
+
+def _fill(buf: bytearray, start: int, end: int) -> bool:
+    """Write filler messages (:data:`FILLER_TYPE`, zero bodies of 1…10000 bytes) over
+    ``buf[start:end]``; False (nothing written) when fewer than 4 bytes, too few for one."""
+    if end - start < 4:
+        return False
+    pos = start
+    while pos < end:
+        size = min(end - pos - 3, FILLER_MAX)
+        rest = end - pos - 3 - size
+        if 0 < rest < 4:  # leave the last filler a body of at least one byte
+            size -= 4 - rest
+        buf[pos:pos + 3 + size] = struct.pack("<HB", size, FILLER_TYPE) + bytes(size)
+        pos += 3 + size
+    return True
+
+
+def _past_damage(path: Path, scan: Scan, ulog):
+    """pyulog's reading of the log with its damaged bytes (:attr:`Scan.spans`) written over by
+    messages it skips, so that it reads on from the next valid message after each damage,
+    where on the file itself it resyncs byte by byte and may lock onto a false message boundary
+    and read nothing more (a zeroed first data message: no data at all; session 11). The
+    offsets stay as they are (appended data). None when no span could be filled, or when the
+    reading holds fewer data messages of some topic than ``ulog``'s (which is then kept)."""
+    from pyulog import ULog
+
+    buf = bytearray(path.read_bytes())
+    if not any([_fill(buf, a, b) for a, b in scan.spans]):
+        return None
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        try:
+            again = ULog(io.BytesIO(bytes(buf)), message_name_filter_list=TOPICS)
+        except Exception:  # noqa: BLE001 - pyulog raises bare exceptions on damage
+            return None
+
+    def counts(u) -> dict:
+        return {(d.name, d.multi_id): len(d.data["timestamp"]) if "timestamp" in d.data
+                else len(next(iter(d.data.values()), ())) for d in u.data_list}
+
+    before, after = counts(ulog), counts(again)
+    if any(after.get(k, 0) < n for k, n in before.items()) or after == before:
+        return None
+    return again
+
+
 def _drop_straddling(path: Path, ulog, scan: Scan) -> int:
     """Drop from pyulog's data each message that ends where the message sequence breaks
     (:attr:`Scan.straddling`): its header is sound, so pyulog read it, but the damage that
@@ -485,14 +545,21 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         with contextlib.redirect_stdout(stderr), contextlib.redirect_stderr(stderr):
             ulog = ULog(str(path), message_name_filter_list=TOPICS)
     except Exception as exc:  # noqa: BLE001 - pyulog raises bare exceptions on damage
-        scan = _scan(path)
-        if not scan.subs and scan.before_data and cut_short(path):
+        walked = _scan(path)
+        if not walked.subs and walked.before_data and cut_short(path):
             raise cut_in_definitions(name, size) from None
         raise ImucalError(f"{name}: not a readable ULog ({type(exc).__name__}: {exc}); the file "
                           "is damaged before its first data") from None
     notes: list[str] = []
     warns: list[str] = []
+    corrupt = ulog.file_corruption  # said of the file, also when read on past its damage
     data: dict[tuple[str, int], dict] = {(d.name, d.multi_id): d.data for d in ulog.data_list}
+    scan: Scan | None = None
+    if corrupt:  # read on from the next valid message after each damage (_past_damage)
+        scan = _scan(path)
+        if scan.spans and (again := _past_damage(path, scan, ulog)) is not None:
+            ulog = again
+            data = {(d.name, d.multi_id): d.data for d in ulog.data_list}
     lost: list[LostSource] = []
 
     def lose(topic: str, inst: int, reason: str, held: str) -> None:
@@ -528,16 +595,17 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
         if insts and insts[0] != 0:  # PX4 logs these once, as instance 0
             data[(topic, 0)] = data[(topic, insts[0])]
     damage = ""
-    if ulog.file_corruption or not _any_imu(data) or path.stat().st_size <= SMALL_LOG_BYTES or \
+    if corrupt or not _any_imu(data) or path.stat().st_size <= SMALL_LOG_BYTES or \
             any(missing_field(d, t) for (t, _), d in data.items() if t in FAMILY):
-        scan = _scan(path)  # what the log holds that pyulog could not read
+        if scan is None:
+            scan = _scan(path)  # what the log holds that pyulog could not read
         short = []
         for mid, (topic, inst) in sorted(scan.subs.items()):
             n, got = scan.counts.get(mid, 0), len(next(iter(data.get((topic, inst), {}).values()),
                                                        ()))
             if topic in NEEDS and 0 < got < n:
                 short.append(f"{topic}[{inst}] {got} of {n}")
-        if short and not ulog.file_corruption:  # pyulog gives up silently at some damage
+        if short and not corrupt:  # pyulog gives up silently at some damage
             warns.append(f"the ULog was read only in part: pyulog stopped at damage and read "
                          f"{', '.join(short[:4])}{' …' if len(short) > 4 else ''} data "
                          "messages; the rest of the log is not read")
@@ -551,8 +619,8 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
             warns.append(f"the ULog is damaged in places: {scan.retyped_words()}: pyulog "
                          f"skipped {'them' if len(scan.retyped) > 1 else 'it'} and read on "
                          "(samples there are missing, counted as gaps)")
-        dropped = _drop_straddling(path, ulog, scan) if ulog.file_corruption else 0
-        if ulog.file_corruption and (scan.break_at is not None or not scan.retyped):
+        dropped = _drop_straddling(path, ulog, scan) if corrupt else 0
+        if corrupt and (scan.break_at is not None or not scan.retyped):
             held = (f"; {dropped} data message{'s' * (dropped != 1)} that end{'s' * (dropped == 1)}"
                     " where the damage begins (read with damaged bytes as values) dropped too"
                     if dropped else "")
@@ -574,7 +642,7 @@ def read_ulog(path: Path, sel: SourceSelection) -> LogImu:
                 lose(topic, inst, "pyulog read none of the data messages: it gave up or lost "
                                   "them at damage elsewhere in the log, or their size does not "
                                   "match its format definition", f"{n} messages")
-    if not ulog.file_corruption and cut_short(path):
+    if not corrupt and cut_short(path):
         warns.append("the file is cut short (the recording did not end cleanly): read up to "
                      "its last complete message")
     topics = sorted(ulog.message_formats)
