@@ -30,6 +30,10 @@ Q_SENSOR_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
 Q_NED_TO_ENU = np.array([0.0, _H, _H, 0.0])
 """π about (1, 1, 0)/√2: (n, e, d) → (e, n, −d)."""
 
+ROS_BAG_FORMATS = ("ros1 bag", "ros2 bag")
+"""The formats a ROS bag reads as (:func:`imucal.logs.rosbag.bag_format`): its samples are the
+ROS topic's, sorted by stamp where the bag recorded them out of order."""
+
 GAP_FACTOR = 1.5
 """A step longer than this many median sample periods is a gap (samples missing)."""
 
@@ -327,6 +331,15 @@ def is_frd_log(data) -> bool:
     return data.log_info is not None and data.log_info.get("frame") == FRD_FRAME_NOTE
 
 
+def log_source(data) -> str | None:
+    """The flight-log source ImuData was read from, worded as `info`'s ``source`` row and
+    `import`'s summary word it (``<format>:<label>``: ``PX4 ULog:sensor_combined``,
+    ``ArduPilot DataFlash:IMU2[1]``, ``PX4 ULog:sensor_accel+sensor_gyro[0]``): which of the
+    log's sources, and which instance, a command's figures are of (docs/flight-logs.md). None
+    for a session or a CSV, which hold one stream."""
+    return str(data.source) if data is not None and data.log_info is not None else None
+
+
 def converted_from_frd(data) -> bool:
     """ImuData whose samples were FRD (a PX4/ArduPilot log, or a session imported from one)
     and were converted to the sensor frame: what ``export --frame log`` can convert back."""
@@ -551,7 +564,7 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
     from imucal.io.imu_data import ImuData
 
     t = np.asarray(log.t_s, float)
-    if log.format == "ros2 bag":  # messages may arrive out of stamp order: not damage
+    if log.format in ROS_BAG_FORMATS:  # messages may arrive out of stamp order: not damage
         order = np.argsort(t, kind="stable")
         if np.any(order != np.arange(t.size)):
             log.notes.append("samples were out of time order in the bag; sorted")
@@ -597,7 +610,7 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
         t=t - t[0], accel=log.accel, gyro=log.gyro, temp=log.temp, rate_hz=float(rate),
         source=f"{log.format}:{log.source.label}", name=name, gaps=gaps,
         notes=list(log.warnings) + list(log.notes), log_reference_q=ref, log_info=info,
-        ros_topic=log.source.topic if log.format == "ros2 bag" else None,
+        ros_topic=log.source.topic if log.format in ROS_BAG_FORMATS else None,
     )
 
 
