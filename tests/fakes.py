@@ -163,12 +163,24 @@ class FakeMpuBus:
       byte by byte; ``sleep(s)`` (the host's sleep) and ``advance(s)`` (a stall) add time.
     ``clock_ns`` is the host's clock on the same time line (``clock_ppm`` puts the chip's sample
     clock off it). Deterministic on a loaded machine.
+
+    The FIFO_EN write that (re)starts the FIFO takes effect at its data byte, as on the chip: a
+    sample taken while it is on the bus is not in the FIFO (``enable_races`` counts the FIFO_EN
+    writes that met one). ``enable_race_at`` (0..1) makes every FIFO_EN write meet one: the host
+    is delayed before it (by less than a period) so that the chip takes a sample that far into
+    the write; ``after_enable_s`` then stalls the host once the write is done, so that the first
+    FIFO count after it already holds samples (the Linux driver's first-after-reset window then
+    opens at the write; docs/serial-protocol.md).
     """
 
     def __init__(self, samples: np.ndarray, who_am_i: int = 0x68, address: int = 0x68,
                  bus_hz: float = 400_000.0, transfer_s: float = 20e-6, fifo_bytes: int = 1024,
-                 clock_ppm: float = 0.0):
+                 clock_ppm: float = 0.0, enable_race_at: float | None = None,
+                 after_enable_s: float = 0.0):
         self.samples = samples
+        self.enable_race_at = enable_race_at
+        self.after_enable_s = after_enable_s
+        self.enable_races = 0
         self.who = who_am_i
         self.address = address
         self.bit_ns = 1e9 / bus_hz
@@ -303,8 +315,18 @@ class FakeMpuBus:
     # smbus2 ----------------------------------------------------------------------------------
     def write_byte_data(self, addr, reg, value):
         self._check(addr)
+        enable = reg == 0x23 and int(value) == 0xF8 and self.awake
+        if enable and self.enable_race_at is not None:
+            write_ns = 3 * 9 * self.bit_ns + 3 * self.bit_ns + self.transfer_ns
+            wait = (self.next_tick_ns - self.t_ns - self.enable_race_at * write_ns) \
+                % self._period_ns()
+            self._pass(wait)  # the host is delayed before the write
+        tick = self.tick
         self._bytes(3)
-        self._write(reg, int(value))
+        self._write(reg, int(value))  # at the data byte: a sample taken meanwhile is not kept
+        if enable:
+            self.enable_races += self.tick != tick
+            self._pass(int(self.after_enable_s * 1e9))
 
     def read_byte_data(self, addr, reg):
         self._check(addr)

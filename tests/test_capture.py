@@ -255,6 +255,43 @@ def test_i2c_overflow_never_returns_shifted_samples_and_counts_the_loss(tmp_path
     assert s.dropped == (c[-1] - c[0] + 1) - s.samples
 
 
+def _i2c_gap_errors(tmp_path, bus):
+    """Records from ``bus`` with the host stalling 80-120 ms before 8 % of the reads (the FIFO
+    overflows); each counter gap less the samples really missing there."""
+    rng = np.random.default_rng(3)
+
+    def stall(k):
+        if rng.random() < 0.08:
+            bus.advance(float(rng.uniform(0.08, 0.12)))
+
+    s, stats = record_i2c(tmp_path, bus, i2c_source(bus), stall=stall)
+    where = identify(bus, s.raw)
+    assert (where >= 0).all() and np.all(np.diff(where) > 0)  # never a shifted sample
+    c = s.unwrapped_counter()
+    assert np.array_equal(np.diff(where) > 1, np.diff(c) > 1)
+    assert s.dropped == (c[-1] - c[0] + 1) - s.samples
+    jumps = np.flatnonzero(np.diff(c) > 1)
+    return np.diff(c)[jumps] - np.diff(where)[jumps], stats
+
+
+@pytest.mark.parametrize("ppm,tolerance,wrong", [(0.0, 0, 0), (5000.0, 1, 2)])
+@pytest.mark.parametrize("fraction", [0.1, 0.5, 0.9])
+def test_i2c_overflow_counts_the_loss_when_a_sample_falls_during_the_fifo_enable(
+        tmp_path, fraction, ppm, tolerance, wrong):
+    """After every overflow's reset the chip takes a sample while the FIFO_EN write is on the
+    bus (that far into it), which is not in the FIFO, and the host is then held 3 ms, so the
+    first count after the reset already holds samples and the window that count opens begins
+    before the write: the sample before the first fits it too. Bounded by the write's end as
+    well, every gap is exact (0.5 % off: within one, at most 2 of 7 off). Without that bound
+    (b02010d's parent) 5-6 of the 7 gaps came out one short (0.5 % off: 4-5 of 7)."""
+    bus = FakeMpuBus(samples(6000, 6), clock_ppm=ppm, enable_race_at=fraction,
+                     after_enable_s=0.003)
+    error, stats = _i2c_gap_errors(tmp_path, bus)
+    assert stats.overflows >= 5 and len(error) == stats.overflows
+    assert bus.enable_races >= stats.overflows  # the race was met at every re-enable
+    assert np.abs(error).max() <= tolerance and np.count_nonzero(error) <= wrong, error
+
+
 def test_i2c_stale_overflow_flag_does_not_discard_the_next_burst():
     """FIFO_RESET leaves INT_STATUS.FIFO_OFLOW standing: after a reset the driver must clear it,
     or the next good burst is thrown away as if it had overflowed."""
