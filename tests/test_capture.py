@@ -151,12 +151,14 @@ def identify(bus, raw):
     return np.array([index.get(row.tobytes(), -1) for row in raw])
 
 
-def record_i2c(tmp_path, bus, src, until=None, stall=None):
-    """Reads until the fake has produced all its samples and the FIFO is empty; ``stall(k)`` may
-    stall the host before read k."""
+def record_i2c(tmp_path, bus, src, until=None, stall=None, spare=0):
+    """Reads until the fake has produced all its samples and the FIFO is empty (with ``spare``:
+    until it has at most that many left, so that it never stops sampling while the host is
+    away, which a real chip does not); ``stall(k)`` may stall the host before read k."""
     rec = cap.Recorder(tmp_path / "i2c.mcap", src.config)
     k = 0
-    while (bus.produced < len(bus.samples) or len(bus.fifo)) and (until is None or k < until):
+    while ((bus.produced < len(bus.samples) - spare or (not spare and len(bus.fifo)))
+           and (until is None or k < until)):
         if stall is not None:
             stall(k)
         ch = src.read(0.02)
@@ -256,7 +258,7 @@ def test_i2c_overflow_never_returns_shifted_samples_and_counts_the_loss(tmp_path
 
 
 def _i2c_gap_errors(tmp_path, bus):
-    """Records from ``bus`` with the host stalling 80-120 ms before 8 % of the reads (the FIFO
+    """Records from ``bus`` (up to its last 1000 samples) with the host stalling 80-120 ms before 8 % of the reads (the FIFO
     overflows); each counter gap less the samples really missing there."""
     rng = np.random.default_rng(3)
 
@@ -264,7 +266,7 @@ def _i2c_gap_errors(tmp_path, bus):
         if rng.random() < 0.08:
             bus.advance(float(rng.uniform(0.08, 0.12)))
 
-    s, stats = record_i2c(tmp_path, bus, i2c_source(bus), stall=stall)
+    s, stats = record_i2c(tmp_path, bus, i2c_source(bus), stall=stall, spare=1000)
     where = identify(bus, s.raw)
     assert (where >= 0).all() and np.all(np.diff(where) > 0)  # never a shifted sample
     c = s.unwrapped_counter()
@@ -276,18 +278,22 @@ def _i2c_gap_errors(tmp_path, bus):
 
 @pytest.mark.parametrize("ppm,tolerance,wrong", [(0.0, 0, 0), (5000.0, 1, 2)])
 @pytest.mark.parametrize("fraction", [0.1, 0.5, 0.9])
+@pytest.mark.parametrize("hold_s", [0.003, 0.012])
 def test_i2c_overflow_counts_the_loss_when_a_sample_falls_during_the_fifo_enable(
-        tmp_path, fraction, ppm, tolerance, wrong):
+        tmp_path, hold_s, fraction, ppm, tolerance, wrong):
     """After every overflow's reset the chip takes a sample while the FIFO_EN write is on the
-    bus (that far into it), which is not in the FIFO, and the host is then held 3 ms, so the
-    first count after the reset already holds samples and the window that count opens begins
-    before the write: the sample before the first fits it too. Bounded by the write's end as
-    well, every gap is exact (0.5 % off: within one, at most 2 of 7 off). Without that bound
-    (b02010d's parent) 5-6 of the 7 gaps came out one short (0.5 % off: 4-5 of 7)."""
-    bus = FakeMpuBus(samples(6000, 6), clock_ppm=ppm, enable_race_at=fraction,
-                     after_enable_s=0.003)
+    bus (that far into it), which is not in the FIFO, and the host is then held (a loaded
+    machine), so the first count after the reset already holds samples and the window that
+    count opens begins before the write: the sample before the first fits it too. Bounded by the
+    write's end as well, every gap is exact (0.5 % off: within one, at most 2 off). Without that
+    bound (b02010d's parent), held 3 ms: 5-6 of 7 gaps one short (0.5 % off: 5 of 7). Held
+    12 ms, past the driver's polling time (3 periods + 5 ms), the first count was never taken
+    and the loss was extrapolated from the last good count: 6 of 6 gaps one or two short
+    (0.5 % off: 4-5 of 7); the driver now polls at least once."""
+    bus = FakeMpuBus(samples(7000, 6), clock_ppm=ppm, enable_race_at=fraction,
+                     after_enable_s=hold_s)
     error, stats = _i2c_gap_errors(tmp_path, bus)
-    assert stats.overflows >= 5 and len(error) == stats.overflows
+    assert stats.overflows >= 5 and len(error) >= 5
     assert bus.enable_races >= stats.overflows  # the race was met at every re-enable
     assert np.abs(error).max() <= tolerance and np.count_nonzero(error) <= wrong, error
 

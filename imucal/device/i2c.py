@@ -210,7 +210,11 @@ class Mpu6050:
         period = 1e9 / self.rate_hz
         first = None
         prev = t_on
-        while self.clock() - t_on < 3 * period + 5e6:
+        polls = 0
+        # polled at least once: a host held past the time limit right after the reset (a loaded
+        # machine) still finds the first sample in the first count
+        while polls == 0 or self.clock() - t_on < 3 * period + 5e6:
+            polls += 1
             t0 = self.clock()
             count = self.fifo_count()
             t1 = self.clock()
