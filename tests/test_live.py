@@ -194,6 +194,35 @@ def test_live_attitude_in_chunks_equals_offline_quaternion_method(session, reque
     assert np.abs(one - ref.q[short]).max() < 1e-9
 
 
+def test_live_attitude_on_calibrated_samples_equals_offline_quaternion_method(tmp_path):
+    """On a simulated flight calibrated with its true errors (gyro matrix 1σ 0, the bias left
+    0.3 deg/s off), the live filter made for those samples (LiveAttitude.for_data) gives what
+    `imucal fuse --method quaternion` gives: the same tilt anchors, which after a calibration
+    take its residual errors (fuse's quaternion_settings, one code path). The filter with the
+    uncalibrated anchors, which the live attitude ran before, is measurably off that."""
+    from imucal.algo import quaternion as quat
+    from imucal.analysis.fuse import fuse
+    from imucal.analysis.fuse_settings import QuaternionFuse
+    from imucal.live.attitude import LiveAttitude
+    from imucal.sim.simulator import SimSettings, simulate
+    from imucal.sim.truth import calibrated_with_truth
+
+    path = tmp_path / "flight.mcap"
+    simulate(SimSettings(scenario="flight", rate_hz=100, duration_s=120.0, seed=3)).write(path)
+    data, _ = calibrated_with_truth(path)
+    ref = fuse(data, QuaternionFuse())
+    sizes = np.random.default_rng(2).integers(1, 41, data.n)
+    live = LiveAttitude.for_data(data)
+    assert live.settings.level_gyro_scale_sigma == 0.0  # the calibration's own matrix 1σ
+    q = feed(live, data, sizes)
+    assert q.shape == ref.q.shape and np.abs(q - ref.q).max() < 1e-9
+    uncalibrated = feed(LiveAttitude(data.rate_hz), data, sizes)
+    off = np.degrees(quat.inclination_error(uncalibrated, ref.q))
+    assert off.max() > 0.05, off.max()
+    err = np.degrees(quat.inclination_error(q, data.truth_q))
+    assert np.sqrt(np.mean(err ** 2)) < 1.5
+
+
 def test_live_attitude_kernel_equals_its_python_form(flight_1khz, monkeypatch):
     """The compiled kernel and the same code run by Python agree (house rule for kernels)."""
     from imucal.algo.attitude import quaternion_filter as qf

@@ -432,9 +432,8 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             span = "1 s" if rows == start.window_rows else f"{t[rows - 1] - t[0]:.1f} s"
             notes.append(f"initial alignment over the first {span} (still)")
         # started still, it learns the gravity there itself
-        qs = _after_tempcal(data, replace(
-            METHOD_QUATERNION, tau_s=s.tau_s,
-            gravity_mps2=mpu6050.G0 if b_rest is None else g_rest), notes)
+        qs = quaternion_settings(data, s.tau_s, mpu6050.G0 if b_rest is None else g_rest,
+                                 notes)
         acc0 = None
         if b_rest is not None:  # started in motion: its low-pass starts where it settles
             acc0 = start_in_motion(g_in, a, t, s.tau_s)
@@ -813,6 +812,20 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
 UNCALIBRATED_BIAS_DPS = 20.0
 """The MPU-6050's zero-rate output tolerance, deg/s (datasheet: ±20 deg/s): the gyro bias of a
 board nobody calibrated is anywhere within it."""
+
+
+def quaternion_settings(data: ImuData, tau_s: float = METHOD_QUATERNION.tau_s,
+                        gravity_mps2: float = mpu6050.G0, notes: list[str] | None = None
+                        ) -> QuaternionFilterSettings:
+    """The `quaternion` method's filter settings for ``data``'s samples: METHOD_QUATERNION at
+    ``tau_s`` and ``gravity_mps2``, its tilt anchors and bias temperature bound as the
+    calibration applied to them leaves them (:func:`_after_tempcal`; ``notes`` gets what it
+    says). ``fuse --method quaternion`` and the live attitude
+    (:meth:`imucal.live.attitude.LiveAttitude.for_data`) both take theirs from here, so that
+    the two agree on calibrated samples too (docs/live-view.md)."""
+    return _after_tempcal(data, replace(METHOD_QUATERNION, tau_s=tau_s,
+                                        gravity_mps2=gravity_mps2),
+                          [] if notes is None else notes)
 
 
 def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]

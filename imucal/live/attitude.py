@@ -9,12 +9,15 @@ its low-pass carried between calls too). Fed in chunks of any size, :class:`Live
 gives, sample for sample, the attitude ``imucal fuse --method quaternion`` gives on the whole
 recording: the same start attitude (mean tilt of the first 0.5 s), the same initial alignment
 (``still_start``: when the first second is still, its mean gyro reading and σ start the bias),
-the same temperature term of the bias estimate. tests/test_live.py keeps
-the two equal. It holds back the first second to find that start, as the offline method does,
+the same temperature term of the bias estimate, and on calibrated samples the same tilt
+anchors (:meth:`LiveAttitude.for_data` takes fuse's settings for the data,
+analysis/fuse.py ``quaternion_settings``). tests/test_live.py keeps the two equal. It holds back the first second to find that start, as the offline method does,
 and emits those attitudes once it has them.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +34,9 @@ from imucal.algo.attitude.quaternion_filter import (
     temperature_offset_chunk,
 )
 from imucal.algo.attitude.tilt import initial_attitude
+
+if TYPE_CHECKING:
+    from imucal.io.imu_data import ImuData
 
 _NO_FIXED_BIAS = np.zeros((1, 3))
 """quaternion_filter._run's fixed bias, unused here (the live filter estimates it)."""
@@ -68,6 +74,18 @@ class LiveAttitude:
         self.bias_sigma = np.zeros(3)
         self.at_rest = False
         self.turning = False
+
+    @classmethod
+    def for_data(cls, data: ImuData, align_s: float = 1.0) -> LiveAttitude:
+        """The live filter for samples such as ``data``'s (an ImuData, a calibration applied
+        to it or not), at ``data.rate_hz``: the settings ``fuse --method quaternion`` takes for
+        them (:func:`imucal.analysis.fuse.quaternion_settings`: after a calibration, the tilt
+        anchors' remaining sensor errors are the calibration's, its gyro matrix 1σ among
+        them, and a temperature model narrows the bias's temperature bound), the one place
+        that decides them."""
+        from imucal.analysis.fuse import quaternion_settings
+
+        return cls(data.rate_hz, quaternion_settings(data), align_s)
 
     def update(self, gyro: np.ndarray, accel: np.ndarray, t: np.ndarray,
                temp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
