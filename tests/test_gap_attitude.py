@@ -621,3 +621,30 @@ def test_a_filter_that_steps_over_the_gaps_says_so(tmp_path):
     assert any("step over the gaps" in n for n in r.notes), r.notes
     assert not any("pieces" in n for n in r.notes), r.notes
     assert any("where the accelerometer shows the tilt" in w for w in r.warnings), r.warnings
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_online_vqf_re_aligned_after_gaps_as_the_quaternion_filter(tmp_path, seed):
+    """Simulated flights (60 s, the simulator's ``--gaps 20``): the accelerometer shows the
+    tilt, so fuse runs VQF afresh after each gap. A fresh online VQF averaged its first samples
+    from a level start and its bias σ restarted at VQF's 0.5 deg/s: inclination RMSE 3.62,
+    3.75, 3.68° (seeds 1-3) where 2.92, 2.25, 2.14° gap-free and the quaternion filter, which
+    starts each piece aligned to the accelerometer of its first 3 s in the gyro's frame, 2.96,
+    2.47, 2.84°. Started the same way, its σ carried and grown over the gap: 2.96, 2.48,
+    2.80° — within 5 % of the quaternion filter's."""
+    import imucal
+
+    path = tmp_path / "gaps.mcap"
+    simulate(SimSettings(scenario="flight", seed=seed, duration_s=60.0, gaps=20)).write(path)
+    data = imucal.load(path)
+    assert data.truth_q is not None
+    r = fuse(data, fuse_settings("vqf"))
+    assert any("pieces between the gaps" in n for n in r.notes), r.notes
+    rq = fuse(data, fuse_settings("quaternion"))
+    got, quaternion = rmse(r, data.truth_q), rmse(rq, data.truth_q)
+    assert got < 1.05 * quaternion, (got, quaternion)
+    # VQF's σ goes on across each gap, grown (not back at its 0.5 deg/s start)
+    assert r.bias_sigma is not None
+    starts = np.flatnonzero(np.diff(data.t) > step_cap(data.rate_hz)) + 1
+    before, after = r.bias_sigma[starts - 1, 0], r.bias_sigma[starts, 0]
+    assert np.all(after >= before - 1e-12) and np.all(after <= before + math.radians(0.01))

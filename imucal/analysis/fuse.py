@@ -53,7 +53,13 @@ from imucal.algo.attitude.quaternion_filter import (
 )
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, start_in_motion, tilt_quaternion
-from imucal.algo.attitude.vqf_wrapper import fill_holes, vqf_run
+from imucal.algo.attitude.vqf_wrapper import (
+    VQF_BIAS_FORGETTING_S,
+    VQF_BIAS_SIGMA_MOTION_DPS,
+    VQF_TAU_ACC_S,
+    fill_holes,
+    vqf_run,
+)
 from imucal.algo.median import median
 from imucal.analysis.board_check import (
     CALIBRATED_BIAS_LIMIT_DPS,
@@ -743,15 +749,22 @@ def _vqf_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, offline: bool, b: n
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`vqf_run` (its four results, the bias less ``b``) of each gap-free piece, and
     VQF's own estimates (N×3: each piece's about the bias it started from, for its limit): each
-    after a gap a fresh VQF, which aligns its tilt to the accelerometer from its first
-    samples, on the gyro less ``b`` and the bias VQF had found at the previous piece's end
-    (VQF's own prior about that: its state cannot be carried across the gap), its heading
-    held across the gap; without, VQF integrated 0.05 s of the gap and took ≈ 6 s to come back
-    from the rotation it missed (session 6, T6-6: 10.7° RMSE where 2.8° without)."""
+    after a gap a fresh VQF on the gyro less ``b`` and the bias VQF had found at the previous
+    piece's end, its heading held across the gap; without, VQF integrated 0.05 s of the gap
+    and took ≈ 6 s to come back from the rotation it missed (session 6, T6-6: 10.7° RMSE where
+    2.8° without). Online VQF starts as the quaternion filter does after a gap
+    (:func:`_quaternion_pieces`): aligned to the accelerometer of the piece's first
+    VQF_TAU_ACC_S in the gyro's frame (:func:`start_in_motion`), its bias σ the previous
+    piece's grown over the gap (:func:`carried_sigma`, VQF's own random walk). A fresh VQF
+    averaged its first samples from a level start and its σ restarted at 0.5 deg/s: simulated
+    flights (60 s, --gaps 20, seeds 1–3) 3.62/3.75/3.68° of inclination RMSE against 2.92/2.25/
+    2.14° gap-free (the quaternion filter 2.96/2.47/2.84°); now 2.96/2.48/2.80°. (Offline VQF
+    looks both ways: a fresh one re-aligns well.)"""
     n = len(t)
     q, bq, rest, sig = np.empty((n, 4)), np.empty((n, 3)), np.zeros(n, bool), np.empty(n)
     inner = np.empty((n, 3))
     carried = np.zeros(3)
+    walk = bias_random_walk_rad_s(VQF_BIAS_SIGMA_MOTION_DPS, VQF_BIAS_FORGETTING_S)
     for p in pieces:
         k = p.start
         if k:
@@ -761,8 +774,14 @@ def _vqf_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, offline: bool, b: n
             bq[p] = carried
             hold_heading(q[p], yaw_rad(q[k - 1]))
             continue
+        acc0 = sigma0 = None
+        if k and not offline:
+            acc0 = start_in_motion(g[p] - (b + carried), a[p], t[p], VQF_TAU_ACC_S)
+            sigma0 = float(carried_sigma(np.full(3, sig[k - 1]), float(t[k] - t[k - 1]),
+                                         walk).max())
         q[p], inner[p], rest[p], sig[p] = vqf_run(g[p], a[p], t[p], offline=offline,
-                                                   bias=b + carried)
+                                                   bias=b + carried, acc0=acc0,
+                                                   bias_sigma_rad_s=sigma0)
         bq[p] = inner[p] + carried
         if k:
             hold_heading(q[p], yaw_rad(q[k - 1]))

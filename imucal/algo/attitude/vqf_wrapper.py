@@ -68,8 +68,19 @@ def fill_holes(x: np.ndarray, rows: np.ndarray, periods: np.ndarray
     return out, where
 
 
+VQF_TAU_ACC_S = 3.0
+"""VQF's accelerometer low-pass time constant (its default ``tauAcc``), s: over this much of a
+piece after a gap the accelerometer is averaged to start the online filter aligned
+(:func:`vqf_run` ``acc0``)."""
+VQF_BIAS_SIGMA_MOTION_DPS = 0.1
+VQF_BIAS_FORGETTING_S = 100.0
+"""VQF's defaults ``biasSigmaMotion`` (deg/s) and ``biasForgettingTime`` (s): the random walk its
+bias estimate allows for, by which its σ grows over a gap."""
+
+
 def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = False,
-            bias: np.ndarray | None = None, sigma_rows: np.ndarray | None = None
+            bias: np.ndarray | None = None, sigma_rows: np.ndarray | None = None,
+            acc0: np.ndarray | None = None, bias_sigma_rad_s: float | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Attitude (N×4), bias (N×3, rad/s), VQF's rest detection (N, bool: where it learnt
     the bias at rest; never, and its estimate comes from motion alone) and the bias' 1σ (rad/s:
@@ -79,7 +90,14 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
     those rows only; None: every sample. Online: a block of :data:`BLOCK` samples at a time;
     offline: :func:`~imucal.algo.attitude.offline_vqf.offline_vqf`, also a block at a time
     (:func:`vqf_run_reference` is the package's one call on whole arrays). Holes are filled
-    first (:func:`fill_holes`), over at most the step cap (:func:`hole_rows`)."""
+    first (:func:`fill_holes`), over at most the step cap (:func:`hole_rows`).
+
+    Online only, for a piece after a gap (analysis/fuse.py ``_vqf_pieces``): ``acc0`` (the
+    specific force at the first sample, sensor frame; :func:`~imucal.algo.attitude.tilt.
+    start_in_motion`) starts the filter aligned to it, its inclination making ``acc0``
+    vertical and its accelerometer low-pass settled there, instead of averaging its first
+    samples from a level start; ``bias_sigma_rad_s`` is its bias estimate's starting 1σ
+    (VQF's ``biasSigmaInit``, 0.5 deg/s, without)."""
     try:
         from vqf import VQF
     except ImportError:  # pragma: no cover - vqf is a dependency
@@ -91,7 +109,7 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
         a2, _ = fill_holes(np.asarray(accel, float), *holes)
         t2 = t[0] + ts * np.arange(len(g2))
         rows2 = None if sigma_rows is None else where[np.asarray(sigma_rows)]
-        q, bq, rest, sigma = vqf_run(g2, a2, t2, offline, bias, rows2)
+        q, bq, rest, sigma = vqf_run(g2, a2, t2, offline, bias, rows2, acc0, bias_sigma_rad_s)
         del g2, a2
         return q[where], bq[where], rest[where], sigma if rows2 is not None else sigma[where]
     b = None if bias is None else np.asarray(bias, np.float64)
@@ -104,6 +122,10 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
     rows = np.arange(n) if sigma_rows is None else np.asarray(sigma_rows)
     sigma = np.empty(len(rows))
     f = VQF(ts)
+    if acc0 is not None:
+        _start_aligned(f, np.asarray(acc0, np.float64))
+    if bias_sigma_rad_s is not None:
+        f.setBiasEstimate(np.zeros(3), float(bias_sigma_rad_s))
     for s in range(0, n, BLOCK):
         g = np.ascontiguousarray(gyro[s:s + BLOCK] if b is None else gyro[s:s + BLOCK] - b,
                                  dtype=np.float64)
@@ -114,6 +136,21 @@ def vqf_run(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, offline: bool = 
         i, j = np.searchsorted(rows, [s, s + BLOCK])
         sigma[i:j] = r["biasSigma"][rows[i:j] - s]
     return q, bq, rest, sigma
+
+
+def _start_aligned(f, acc0: np.ndarray) -> None:
+    """VQF ``f``, not yet run, started at the tilt that makes ``acc0`` vertical, its
+    accelerometer low-pass (in its inertial frame, the first sample's) settled at ``acc0``."""
+    from vqf import VQF
+
+    from imucal.algo.attitude.tilt import tilt_quaternion
+
+    state, c = f.state, f.coeffs
+    b, a = np.asarray(c["accLpB"], np.float64), np.asarray(c["accLpA"], np.float64)
+    state["accQuat"] = np.asarray(tilt_quaternion(acc0), np.float64)
+    state["accLpState"] = np.concatenate([VQF.filterInitialState(float(x), b, a) for x in acc0])
+    state["lastAccLp"] = acc0
+    f.state = state
 
 
 def vqf_run_reference(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray,
