@@ -561,7 +561,8 @@ def test_vqf_across_a_long_hole_it_steps_over(method):
     by a straight line of rate and specific force, VQF integrated it as if measured, online
     5.96° and offline 2.77° mean over 12 places (0.43°, 0.48° without the hole), 13.6° and
     4.6° at worst (8.3°, 3.5° at the 4 places here); filled over the step cap only, under
-    2.2° and 1.3° (offline VQF now re-aligns after such a gap: see the next but one test)."""
+    2.2° and 1.3°. Both now re-align after such a gap (see the next but one test): online
+    VQF, started aligned, 1.48° at worst stepping over, 0.79° re-aligned."""
     from imucal.analysis.fuse import inclination_rmse_deg
 
     data, q_true, ok, rows = broad_holes("15", 4)
@@ -570,10 +571,10 @@ def test_vqf_across_a_long_hole_it_steps_over(method):
     for k in rows:
         keep = np.r_[0:k, k + int(round(data.rate_hz)):data.n]
         r = fuse(keep_rows(data, keep), s)
-        # online VQF steps over it; offline VQF re-aligns after a gap amid a swing
-        assert any("pieces" in n for n in r.notes) == (method == "vqf-offline")
+        # both re-align after a gap amid a swing
+        assert any("pieces" in n for n in r.notes)
         got.append(inclination_rmse_deg(r.q[ok[keep]], q_true[keep][ok[keep]]))
-    assert max(got) < (2.2 if method == "vqf" else 1.3), got
+    assert max(got) < (1.0 if method == "vqf" else 1.3), got
 
 
 @pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
@@ -589,14 +590,15 @@ def test_a_method_run_in_pieces_does_not_say_it_steps_over(method):
 
 
 @pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
-@pytest.mark.parametrize("method", ["quaternion", "vqf-offline"])
+@pytest.mark.parametrize("method", ["quaternion", "vqf-offline", "vqf"])
 def test_a_gap_amid_a_swing_is_re_aligned_where_the_accelerometer_hides_the_tilt(method):
     """BROAD trial 15 (fast translation): the accelerometer does not show the tilt, so the
     quaternion filter and offline VQF stepped over every gap, and a 0.3 s hole in the hand's
     swing (the gyro's spread 70–220 deg/s either side) cost them up to 6.1° and 2.8° (0.42°,
     0.48° without it; 12 places; 2.4° and 1.2° at the 4 here). A gap amid a swing is
     re-aligned now: under 0.8° at each (the simulated drones, under 24 deg/s at every gap,
-    still step over)."""
+    still step over). Online VQF too, since it starts aligned after a gap (stepping over:
+    1.03, 2.21, 0.67, 0.61°; now 0.50, 0.43, 0.61, 0.58°)."""
     from imucal.analysis.fuse import inclination_rmse_deg
 
     data, q_true, ok, rows = broad_holes("15", 4)

@@ -478,9 +478,11 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                                data, b_rest, b_first is not None or rested, rest_sigma)
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings, s.method)
-        # online VQF re-aligns a fresh filter slowly: BROAD 15's swings cost it more re-aligned
-        # (0.3 s holes: 3.01° mean) than stepped over (1.94°); offline VQF 1.12° → 0.58°
-        pieces = _realigned_pieces(data, _first_rest_bias(data), swing=s.offline)
+        # re-aligned after a gap amid a swing too, as the quaternion filter: BROAD 15's 0.3 s
+        # holes at 12 places, offline VQF 1.12° → 0.58° mean; online, started aligned
+        # (_vqf_pieces), 1.48° → 0.74° (at worst 3.51° → 1.12°), 1 s holes at 4 places 0.87° →
+        # 0.58° (a fresh one averaging its first samples cost 3.01° against 1.94° stepped over)
+        pieces = _realigned_pieces(data, _first_rest_bias(data))
         if len(pieces) > 1:
             q, bq, rest, sig, inner = _vqf_pieces(g, a, t, s.offline, b, pieces, bias_rows)
             _note_pieces(notes, len(pieces), fs)
