@@ -258,8 +258,9 @@ def test_i2c_overflow_never_returns_shifted_samples_and_counts_the_loss(tmp_path
 
 
 def _i2c_gap_errors(tmp_path, bus):
-    """Records from ``bus`` (up to its last 1000 samples) with the host stalling 80-120 ms before 8 % of the reads (the FIFO
-    overflows); each counter gap less the samples really missing there."""
+    """Records from ``bus`` (up to its last 1000 samples) with the host stalling 80-120 ms
+    before 8 % of the reads (the FIFO overflows); each counter gap less the samples really
+    missing there."""
     rng = np.random.default_rng(3)
 
     def stall(k):

@@ -11,8 +11,9 @@ recording: the same start attitude (mean tilt of the first 0.5 s), the same init
 (``still_start``: when the first second is still, its mean gyro reading and σ start the bias),
 the same temperature term of the bias estimate, and on calibrated samples the same tilt
 anchors (:meth:`LiveAttitude.for_data` takes fuse's settings for the data,
-analysis/fuse.py ``quaternion_settings``). tests/test_live.py keeps the two equal. It holds back the first second to find that start, as the offline method does,
-and emits those attitudes once it has them.
+analysis/fuse.py ``quaternion_settings``). tests/test_live.py keeps the two equal. It holds
+back the first second to find that start, as the offline method does, and emits those
+attitudes once it has them.
 """
 
 from __future__ import annotations
