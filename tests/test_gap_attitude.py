@@ -561,7 +561,8 @@ def test_vqf_across_a_long_hole_it_steps_over(method):
     by a straight line of rate and specific force, VQF integrated it as if measured, online
     5.96° and offline 2.77° mean over 12 places (0.43°, 0.48° without the hole), 13.6° and
     4.6° at worst (8.3°, 3.5° at the 4 places here); filled over the step cap only, under
-    2.2° and 1.3° (offline VQF now re-aligns after such a gap: see the next but one test)."""
+    2.2° and 1.3°. Both now re-align after such a gap (see the next but one test): online
+    VQF, started aligned, 1.48° at worst stepping over, 0.79° re-aligned."""
     from imucal.analysis.fuse import inclination_rmse_deg
 
     data, q_true, ok, rows = broad_holes("15", 4)
@@ -570,10 +571,10 @@ def test_vqf_across_a_long_hole_it_steps_over(method):
     for k in rows:
         keep = np.r_[0:k, k + int(round(data.rate_hz)):data.n]
         r = fuse(keep_rows(data, keep), s)
-        # online VQF steps over it; offline VQF re-aligns after a gap amid a swing
-        assert any("pieces" in n for n in r.notes) == (method == "vqf-offline")
+        # both re-align after a gap amid a swing
+        assert any("pieces" in n for n in r.notes)
         got.append(inclination_rmse_deg(r.q[ok[keep]], q_true[keep][ok[keep]]))
-    assert max(got) < (2.2 if method == "vqf" else 1.3), got
+    assert max(got) < (1.0 if method == "vqf" else 1.3), got
 
 
 @pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
@@ -589,14 +590,15 @@ def test_a_method_run_in_pieces_does_not_say_it_steps_over(method):
 
 
 @pytest.mark.skipif(not BROAD_06.exists(), reason="BROAD not present")
-@pytest.mark.parametrize("method", ["quaternion", "vqf-offline"])
+@pytest.mark.parametrize("method", ["quaternion", "vqf-offline", "vqf"])
 def test_a_gap_amid_a_swing_is_re_aligned_where_the_accelerometer_hides_the_tilt(method):
     """BROAD trial 15 (fast translation): the accelerometer does not show the tilt, so the
     quaternion filter and offline VQF stepped over every gap, and a 0.3 s hole in the hand's
     swing (the gyro's spread 70–220 deg/s either side) cost them up to 6.1° and 2.8° (0.42°,
     0.48° without it; 12 places; 2.4° and 1.2° at the 4 here). A gap amid a swing is
     re-aligned now: under 0.8° at each (the simulated drones, under 24 deg/s at every gap,
-    still step over)."""
+    still step over). Online VQF too, since it starts aligned after a gap (stepping over:
+    1.03, 2.21, 0.67, 0.61°; now 0.50, 0.43, 0.61, 0.58°)."""
     from imucal.analysis.fuse import inclination_rmse_deg
 
     data, q_true, ok, rows = broad_holes("15", 4)
@@ -621,3 +623,30 @@ def test_a_filter_that_steps_over_the_gaps_says_so(tmp_path):
     assert any("step over the gaps" in n for n in r.notes), r.notes
     assert not any("pieces" in n for n in r.notes), r.notes
     assert any("where the accelerometer shows the tilt" in w for w in r.warnings), r.warnings
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_online_vqf_re_aligned_after_gaps_as_the_quaternion_filter(tmp_path, seed):
+    """Simulated flights (60 s, the simulator's ``--gaps 20``): the accelerometer shows the
+    tilt, so fuse runs VQF afresh after each gap. A fresh online VQF averaged its first samples
+    from a level start and its bias σ restarted at VQF's 0.5 deg/s: inclination RMSE 3.62,
+    3.75, 3.68° (seeds 1-3) where 2.92, 2.25, 2.14° gap-free and the quaternion filter, which
+    starts each piece aligned to the accelerometer of its first 3 s in the gyro's frame, 2.96,
+    2.47, 2.84°. Started the same way, its σ carried and grown over the gap: 2.96, 2.48,
+    2.80° — within 5 % of the quaternion filter's."""
+    import imucal
+
+    path = tmp_path / "gaps.mcap"
+    simulate(SimSettings(scenario="flight", seed=seed, duration_s=60.0, gaps=20)).write(path)
+    data = imucal.load(path)
+    assert data.truth_q is not None
+    r = fuse(data, fuse_settings("vqf"))
+    assert any("pieces between the gaps" in n for n in r.notes), r.notes
+    rq = fuse(data, fuse_settings("quaternion"))
+    got, quaternion = rmse(r, data.truth_q), rmse(rq, data.truth_q)
+    assert got < 1.05 * quaternion, (got, quaternion)
+    # VQF's σ goes on across each gap, grown (not back at its 0.5 deg/s start)
+    assert r.bias_sigma is not None
+    starts = np.flatnonzero(np.diff(data.t) > step_cap(data.rate_hz)) + 1
+    before, after = r.bias_sigma[starts - 1, 0], r.bias_sigma[starts, 0]
+    assert np.all(after >= before - 1e-12) and np.all(after <= before + math.radians(0.01))

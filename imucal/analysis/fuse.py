@@ -53,7 +53,13 @@ from imucal.algo.attitude.quaternion_filter import (
 )
 from imucal.algo.attitude.smoother import SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, start_in_motion, tilt_quaternion
-from imucal.algo.attitude.vqf_wrapper import fill_holes, vqf_run
+from imucal.algo.attitude.vqf_wrapper import (
+    VQF_BIAS_FORGETTING_S,
+    VQF_BIAS_SIGMA_MOTION_DPS,
+    VQF_TAU_ACC_S,
+    fill_holes,
+    vqf_run,
+)
 from imucal.algo.median import median
 from imucal.analysis.board_check import (
     CALIBRATED_BIAS_LIMIT_DPS,
@@ -432,9 +438,8 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
             span = "1 s" if rows == start.window_rows else f"{t[rows - 1] - t[0]:.1f} s"
             notes.append(f"initial alignment over the first {span} (still)")
         # started still, it learns the gravity there itself
-        qs = _after_tempcal(data, replace(
-            METHOD_QUATERNION, tau_s=s.tau_s,
-            gravity_mps2=mpu6050.G0 if b_rest is None else g_rest), notes)
+        qs = quaternion_settings(data, s.tau_s, mpu6050.G0 if b_rest is None else g_rest,
+                                 notes)
         acc0 = None
         if b_rest is not None:  # started in motion: its low-pass starts where it settles
             acc0 = start_in_motion(g_in, a, t, s.tau_s)
@@ -473,9 +478,11 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
                                data, b_rest, b_first is not None or rested, rest_sigma)
     if isinstance(s, VqfFuse):
         b = _bias0(data, s.initial_bias, notes, warnings, s.method)
-        # online VQF re-aligns a fresh filter slowly: BROAD 15's swings cost it more re-aligned
-        # (0.3 s holes: 3.01° mean) than stepped over (1.94°); offline VQF 1.12° → 0.58°
-        pieces = _realigned_pieces(data, _first_rest_bias(data), swing=s.offline)
+        # re-aligned after a gap amid a swing too, as the quaternion filter: BROAD 15's 0.3 s
+        # holes at 12 places, offline VQF 1.12° → 0.58° mean; online, started aligned
+        # (_vqf_pieces), 1.48° → 0.74° (at worst 3.51° → 1.12°), 1 s holes at 4 places 0.87° →
+        # 0.58° (a fresh one averaging its first samples cost 3.01° against 1.94° stepped over)
+        pieces = _realigned_pieces(data, _first_rest_bias(data))
         if len(pieces) > 1:
             q, bq, rest, sig, inner = _vqf_pieces(g, a, t, s.offline, b, pieces, bias_rows)
             _note_pieces(notes, len(pieces), fs)
@@ -744,15 +751,22 @@ def _vqf_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, offline: bool, b: n
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`vqf_run` (its four results, the bias less ``b``) of each gap-free piece, and
     VQF's own estimates (N×3: each piece's about the bias it started from, for its limit): each
-    after a gap a fresh VQF, which aligns its tilt to the accelerometer from its first
-    samples, on the gyro less ``b`` and the bias VQF had found at the previous piece's end
-    (VQF's own prior about that: its state cannot be carried across the gap), its heading
-    held across the gap; without, VQF integrated 0.05 s of the gap and took ≈ 6 s to come back
-    from the rotation it missed (session 6, T6-6: 10.7° RMSE where 2.8° without)."""
+    after a gap a fresh VQF on the gyro less ``b`` and the bias VQF had found at the previous
+    piece's end, its heading held across the gap; without, VQF integrated 0.05 s of the gap
+    and took ≈ 6 s to come back from the rotation it missed (session 6, T6-6: 10.7° RMSE where
+    2.8° without). Online VQF starts as the quaternion filter does after a gap
+    (:func:`_quaternion_pieces`): aligned to the accelerometer of the piece's first
+    VQF_TAU_ACC_S in the gyro's frame (:func:`start_in_motion`), its bias σ the previous
+    piece's grown over the gap (:func:`carried_sigma`, VQF's own random walk). A fresh VQF
+    averaged its first samples from a level start and its σ restarted at 0.5 deg/s: simulated
+    flights (60 s, --gaps 20, seeds 1–3) 3.62/3.75/3.68° of inclination RMSE against 2.92/2.25/
+    2.14° gap-free (the quaternion filter 2.96/2.47/2.84°); now 2.96/2.48/2.80°. (Offline VQF
+    looks both ways: a fresh one re-aligns well.)"""
     n = len(t)
     q, bq, rest, sig = np.empty((n, 4)), np.empty((n, 3)), np.zeros(n, bool), np.empty(n)
     inner = np.empty((n, 3))
     carried = np.zeros(3)
+    walk = bias_random_walk_rad_s(VQF_BIAS_SIGMA_MOTION_DPS, VQF_BIAS_FORGETTING_S)
     for p in pieces:
         k = p.start
         if k:
@@ -762,8 +776,14 @@ def _vqf_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, offline: bool, b: n
             bq[p] = carried
             hold_heading(q[p], yaw_rad(q[k - 1]))
             continue
+        acc0 = sigma0 = None
+        if k and not offline:
+            acc0 = start_in_motion(g[p] - (b + carried), a[p], t[p], VQF_TAU_ACC_S)
+            sigma0 = float(carried_sigma(np.full(3, sig[k - 1]), float(t[k] - t[k - 1]),
+                                         walk).max())
         q[p], inner[p], rest[p], sig[p] = vqf_run(g[p], a[p], t[p], offline=offline,
-                                                   bias=b + carried)
+                                                   bias=b + carried, acc0=acc0,
+                                                   bias_sigma_rad_s=sigma0)
         bq[p] = inner[p] + carried
         if k:
             hold_heading(q[p], yaw_rad(q[k - 1]))
@@ -813,6 +833,20 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
 UNCALIBRATED_BIAS_DPS = 20.0
 """The MPU-6050's zero-rate output tolerance, deg/s (datasheet: ±20 deg/s): the gyro bias of a
 board nobody calibrated is anywhere within it."""
+
+
+def quaternion_settings(data: ImuData, tau_s: float = METHOD_QUATERNION.tau_s,
+                        gravity_mps2: float = mpu6050.G0, notes: list[str] | None = None
+                        ) -> QuaternionFilterSettings:
+    """The `quaternion` method's filter settings for ``data``'s samples: METHOD_QUATERNION at
+    ``tau_s`` and ``gravity_mps2``, its tilt anchors and bias temperature bound as the
+    calibration applied to them leaves them (:func:`_after_tempcal`; ``notes`` gets what it
+    says). ``fuse --method quaternion`` and the live attitude
+    (:meth:`imucal.live.attitude.LiveAttitude.for_data`) both take theirs from here, so that
+    the two agree on calibrated samples too (docs/live-view.md)."""
+    return _after_tempcal(data, replace(METHOD_QUATERNION, tau_s=tau_s,
+                                        gravity_mps2=gravity_mps2),
+                          [] if notes is None else notes)
 
 
 def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]
