@@ -215,12 +215,17 @@ def preflight_calibration(data: ImuData, settings: PreflightSettings = DEFAULT_P
     # (its mean, plus the temperature slope times the temperature's change) misses the model's
     # value at the end by what the method itself lags and mixes in (the loop's memory of a
     # warming bias, its attitude turning with the vertical drift, its final tilt); that error
-    # is taken out (session 4 T4: the loop's reading was 0.2-1.5 mrad/s off otherwise)
+    # is taken out (session 4 T4: the loop's reading was 0.2-1.5 mrad/s off otherwise). The
+    # model is run with the recorded accelerometer, not its mean: under rotor vibration the
+    # mean of the sample directions the loop aligns with wanders by mrad as the motors beat,
+    # the loop's up with it, and the vertical bias (up to 20 deg/s uncalibrated) turns into
+    # the horizontal axes by that wander; the model's loop has the same wander and the same
+    # vertical bias, so the difference cancels it (finding T9-13: 0.78 mrad/s, 6.9σ, on the
+    # y axis of simulated preflight seed 6; tests/test_preflight_vibration_leak.py)
     model = np.broadcast_to(g.mean(axis=0), g.shape)
     if temp_s is not None:
         model = model + (temp_s - temp_s.mean())[:, None] * wb.slope
-    accel_mean = np.broadcast_to(a.mean(axis=0), a.shape)
-    qm, dm = preflight_loop(model, accel_mean, t, initial_attitude(a, data.rate_hz), settings)
+    qm, dm = preflight_loop(model, a, t, initial_attitude(a, data.rate_hz), settings)
     up_m = quat.rotate_inverse(qm[-1], np.array([0.0, 0.0, 1.0]))
     dr_m = sensor_drift(qm[-1:], dm[-1:])[0]
     own = dr_m + up_m * float(up_m @ model.mean(axis=0)) - model[-1]
