@@ -506,7 +506,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     rest_sigma = np.zeros(3)
     b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
     settings = SmootherSettings(tau_s=s.tau_s, bias=_after_tempcal(
-        data, QuaternionFilterSettings(gravity_mps2=g_rest), notes))
+        data, replace(SmootherSettings().bias, gravity_mps2=g_rest), notes))
     holes = smoother_holes(t, fs, SMOOTH_FILL_PIECES * s.tau_s)
     temp = data.temp
     if holes is None:

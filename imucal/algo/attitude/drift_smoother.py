@@ -48,7 +48,13 @@ Right or abstains: a direction of the constants (k, S) that the recording does n
 less than the datasheet bound) keeps the prior's value, zero, and c is conditioned on that
 (the Gaussian posterior given the constants). A warming sensor's vertical axis in level
 flight is so held where its rests put it rather than moved by noise; the σ reported stays the
-posterior's, so it says that the axis is not known.
+posterior's, so it says that the axis is not known. A rest that the rest of the recording
+contradicts (``rest_gate``: its leave-one-out distance) is dropped and the smoother run
+without it: the quaternion filter's backward pass, starting in motion with its wide prior,
+takes a hover yawing at 2 deg/s for a rest (simulated flight seed 49, 111.9–114.2 s, 36.5
+mrad/s off), which held against the still start's rest bent the bias by a temperature
+coefficient 25× the datasheet's bound (z 35 mrad/s off at the end, yaw drift 114.3°; 0.54°
+without it; its distance 27.9 against the still start's 26.0 with both, 1.3 once it is gone).
 """
 
 from __future__ import annotations
@@ -98,6 +104,10 @@ class DriftSmootherSettings:
     in a node's rest."""
     rest_min_s: float = 1.0
     """Rest samples a node needs within its interval for a rest measurement, s."""
+    rest_gate: float | None = 5.0
+    """A rest whose mean rate the rest of the recording contradicts by more than this many σ
+    (its leave-one-out Mahalanobis distance, 3 axes: :func:`_worst_rest`) is dropped, the
+    worst first, and the smoother run again without it; None: every rest kept."""
     abstain_ratio: float = 0.5
     """A constant (k, S) direction whose posterior variance exceeds this fraction of its
     prior's (prior-whitened) keeps the prior's value: the data weigh less than the prior."""
@@ -701,35 +711,41 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         h_acc[:, 0:3] = h_theta
         x0 = np.zeros(ns)
         x0[6:] = -p_lin
-        for _em in range(s.em_iterations):
-            meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
-            for j in range(J):
-                at_j = [(h_acc, y_acc[j], sig_a ** 2 * acc_var[j] / u_acc[j] * np.eye(2))] \
-                    if acc_ok[j] else []
-                if j in rest_meas:
-                    at_j.append(rest_meas[j])
-                meas.append(at_j)
-            for i, (js, (ys, rs)) in enumerate(zip(qs_nodes.tolist(), qs_meas, strict=True)):
-                meas[js].append((h_acc, ys, np.diag(rs * scale_qs / u_qs[i])))
-            xs, Ps = rts_compiled(F, Q, x0, P0, meas)
-            ok = np.flatnonzero(acc_ok)
-            if len(ok) >= 3:  # EM: σ² = E[|y − Hx|²]/2 over the smoothed distribution
-                e = y_acc[ok] - xs[ok, 0:3] @ h_theta.T
-                tr = np.einsum("ij,njk,ik->n", h_theta, Ps[ok, 0:3, 0:3], h_theta)
-                r2 = (np.sum(e * e, axis=1) + tr) / acc_var[ok]
-                if s.accel_dof is not None:  # E-step of the scale mixture, then σ² given it
-                    u_acc[ok] = (s.accel_dof + 2.0) / (s.accel_dof + r2 / sig_a ** 2)
-                sig_a = math.sqrt(max(float(np.mean(u_acc[ok] * r2)) / 2.0, 1e-10))
-            if qs_meas:  # the quasi-static nodes' own scale (at least 1) and weights, as above
-                r2q = np.empty(len(qs_meas))
-                for i, (js, (ys, rs)) in enumerate(zip(qs_nodes.tolist(), qs_meas,
-                                                       strict=True)):
-                    e = ys - h_theta @ xs[js, 0:3]
-                    tr2 = np.einsum("ij,jk,ik->i", h_theta, Ps[js, 0:3, 0:3], h_theta)
-                    r2q[i] = float(np.sum((e * e + tr2) / rs))
-                if s.accel_dof is not None:
-                    u_qs = (s.accel_dof + 2.0) / (s.accel_dof + r2q / scale_qs)
-                scale_qs = max(1.0, float(np.mean(u_qs * r2q)) / 2.0)
+        while True:  # rests that the rest of the recording contradicts are dropped
+            for _em in range(s.em_iterations):
+                meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
+                for j in range(J):
+                    at_j = [(h_acc, y_acc[j], sig_a ** 2 * acc_var[j] / u_acc[j] * np.eye(2))] \
+                        if acc_ok[j] else []
+                    if j in rest_meas:
+                        at_j.append(rest_meas[j])
+                    meas.append(at_j)
+                for i, (js, (ys, rs)) in enumerate(zip(qs_nodes.tolist(), qs_meas, strict=True)):
+                    meas[js].append((h_acc, ys, np.diag(rs * scale_qs / u_qs[i])))
+                xs, Ps = rts_compiled(F, Q, x0, P0, meas)
+                ok = np.flatnonzero(acc_ok)
+                if len(ok) >= 3:  # EM: σ² = E[|y − Hx|²]/2 over the smoothed distribution
+                    e = y_acc[ok] - xs[ok, 0:3] @ h_theta.T
+                    tr = np.einsum("ij,njk,ik->n", h_theta, Ps[ok, 0:3, 0:3], h_theta)
+                    r2 = (np.sum(e * e, axis=1) + tr) / acc_var[ok]
+                    if s.accel_dof is not None:  # E-step of the scale mixture, then σ² given it
+                        u_acc[ok] = (s.accel_dof + 2.0) / (s.accel_dof + r2 / sig_a ** 2)
+                    sig_a = math.sqrt(max(float(np.mean(u_acc[ok] * r2)) / 2.0, 1e-10))
+                if qs_meas:  # the quasi-static nodes' own scale (at least 1) and weights, as above
+                    r2q = np.empty(len(qs_meas))
+                    for i, (js, (ys, rs)) in enumerate(zip(qs_nodes.tolist(), qs_meas,
+                                                           strict=True)):
+                        e = ys - h_theta @ xs[js, 0:3]
+                        tr2 = np.einsum("ij,jk,ik->i", h_theta, Ps[js, 0:3, 0:3], h_theta)
+                        r2q[i] = float(np.sum((e * e + tr2) / rs))
+                    if s.accel_dof is not None:
+                        u_qs = (s.accel_dof + 2.0) / (s.accel_dof + r2q / scale_qs)
+                    scale_qs = max(1.0, float(np.mean(u_qs * r2q)) / 2.0)
+            worst = _worst_rest(rest_nodes, rest_meas, xs, Ps, s.rest_gate)
+            if worst is None:
+                break
+            rest_nodes.remove(worst)
+            del rest_parts[worst], rest_meas[worst]
         if n_p:
             # abstain where the recording does not determine p (module docstring): in prior-
             # whitened coordinates, directions whose posterior variance is above half the prior's
@@ -755,6 +771,28 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         traj.sigma_k = np.diagonal(Ps[-1, 6:9, 6:9]).copy()
     traj.scale = scale
     return traj
+
+
+def _worst_rest(nodes: list[int], meas: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                xs: np.ndarray, Ps: np.ndarray, gate: float | None) -> int | None:
+    """The rest node (of ``nodes``, its measurement (H, y, R) in ``meas``) that the rest of the
+    recording contradicts most, when by more than ``gate`` σ; None when none does (or without
+    a gate). Each rest's leave-one-out statistic from the smoothed state (xs, Ps, which hold
+    it): the residual e = y − H·x_s over its covariance R − H·P_s·Hᵀ is the residual of the
+    prediction without it over that prediction's, eᵀ(R − H·P_s·Hᵀ)⁻¹e = rᵀS⁻¹r (S = H·P₋·Hᵀ
+    + R, P₋ the posterior without the rest), as a Mahalanobis distance."""
+    if gate is None:
+        return None
+    worst, d_max = None, gate
+    for j in nodes:
+        H, y, R = meas[j]
+        e = y - H @ xs[j]
+        C = R - H @ Ps[j] @ H.T
+        C = 0.5 * (C + C.T) + 1e-6 * np.diag(np.diag(R))  # rounding: R − HPHᵀ ≥ 0 in exact
+        d = math.sqrt(max(float(e @ np.linalg.solve(C, e)), 0.0))
+        if d > d_max:
+            worst, d_max = j, d
+    return worst
 
 
 Rows = Callable[[int, int], np.ndarray]

@@ -154,9 +154,13 @@ class SmootherSettings:
     gyro_scale_sigma: float = 0.01
     """Uncertainty of the gyro's scale and cross-axis terms (fraction) that blend_weight
     assumes: it turns rotation into drift of frame I."""
-    bias: QuaternionFilterSettings = QuaternionFilterSettings()
+    bias: QuaternionFilterSettings = QuaternionFilterSettings(turn_horizontal=True)
     """The filter run both ways for the rests and turns (and, with drift=None, the bias); its
-    bias prior, drift and temperature coefficient bound are the drift smoother's too."""
+    bias prior, drift and temperature coefficient bound are the drift smoother's too. Its
+    turns need the accelerometer's excess horizontal (``turn_horizontal``, as the
+    `quaternion` method's do): without it flight seed 27's climb while yawing (80.7–85.8 s)
+    was taken for a coordinated turn and its accelerometer left out, inclination RMSE 1.038°
+    against offline VQF's 0.415° (0.361° with it)."""
     drift: DriftSmootherSettings | None = DEFAULT_DRIFT
     """The drift smoother of the bias; None: the two passes' Kalman estimates combined."""
 
