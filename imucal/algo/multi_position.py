@@ -326,6 +326,103 @@ def _floor_weights(p: np.ndarray, stats: PoseStats, pooled: np.ndarray) -> np.nd
     return np.einsum("ij,jk,ik->i", a, pooled, a) / stats.count
 
 
+PM_SEEDS = 4
+"""Refits at most :func:`paule_mandel` spends on seeding its bisection."""
+PM_SEED_STEP = 2e-5
+"""Relative distance either side of the seeds' root estimate at which :func:`paule_mandel`
+brackets it (well inside the bisection's final 1e-3 step)."""
+
+
+def paule_mandel(residuals_at, r0: np.ndarray, v: np.ndarray, dof: int,
+                 seeds: int = PM_SEEDS) -> float:
+    """The between-pose scatter τ² with Σ rᵢ(τ²)²/(vᵢ + τ²) = dof (Paule–Mandel), where
+    ``residuals_at(τ²)`` refits with weights 1/(vᵢ + τ²) and returns the residuals; ``r0``: the
+    residuals at τ² = 0 (whose sum exceeds ``dof``).
+
+    The result is the bisection's: τ² in (0, 10·max r0² + 1e-30], halved until the bracket
+    is narrower than 1e-3 of its upper end, at most 40 times, and the upper end returned. The
+    sum falls as τ² grows (it is the minimum over the parameters of a sum of terms that each
+    fall), so a probe that left the sum above ``dof`` at τ²ₐ says so for every τ² ≤ τ²ₐ, and
+    one at or below it at τ²_b for every τ² ≥ τ²_b: the bisection refits only at midpoints
+    that no probe so far decides. The probes are seeded near the root: τ² that solves the
+    equation with the last residuals held fixed (Newton, a few refits, each from the last
+    one's residuals), then either side of it by :data:`PM_SEED_STEP`, so that the
+    bisection's midpoints, of which only the last few come near the root, are mostly decided
+    already — about 7 refits instead of 15–20, the same τ² to the bit."""
+    above = 0.0  # the largest τ² known to leave the sum above dof (τ² = 0: r0's)
+    below = math.inf  # the smallest known to leave it at or below dof
+
+    def probe(t: float) -> np.ndarray:
+        nonlocal above, below
+        rt = residuals_at(t)
+        if np.sum(rt**2 / (v + t)) > dof:
+            above = max(above, t)
+        else:
+            below = min(below, t)
+        return rt
+
+    lo, hi = 0.0, float(np.max(r0**2)) * 10 + 1e-30
+    r2 = r0**2
+    t = 0.0
+    for i in range(seeds):
+        t_new = _fixed_residual_root(r2, v, dof, t if i else 0.0, hi)
+        if i == seeds - 2 or (i and abs(t_new - t) <= PM_SEED_STEP * 0.5 * t_new):
+            for side in (1.0 - PM_SEED_STEP, 1.0 + PM_SEED_STEP):  # bracket the estimate
+                if above < t_new * side < below:
+                    probe(t_new * side)
+            break
+        t = t_new
+        r2 = probe(t) ** 2
+    for _ in range(40):  # the bisection, its decisions from the probes where they tell
+        mid = 0.5 * (lo + hi)
+        if mid <= above:
+            lo = mid
+        elif mid >= below:
+            hi = mid
+        elif np.sum(probe(mid) ** 2 / (v + mid)) > dof:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-3 * hi:
+            break
+    return hi
+
+
+def paule_mandel_reference(residuals_at, r0: np.ndarray, v: np.ndarray, dof: int) -> float:
+    """:func:`paule_mandel` as plain bisection, a refit at every midpoint (its reference:
+    tests/test_paule_mandel.py keeps the two equal to the bit)."""
+    lo, hi = 0.0, float(np.max(r0**2)) * 10 + 1e-30
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        rm = residuals_at(mid)
+        if np.sum(rm**2 / (v + mid)) > dof:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-3 * hi:
+            break
+    return hi
+
+
+def _fixed_residual_root(r2: np.ndarray, v: np.ndarray, dof: int, t0: float,
+                         cap: float) -> float:
+    """τ² ≥ 0 with Σ r2ᵢ/(vᵢ + τ²) = dof for fixed squared residuals r2 (Newton from below:
+    the sum is convex and falls in τ², so from a point where it exceeds dof the steps rise
+    to the root); ``t0`` where to start (moved to 0 if the sum is not above dof there),
+    ``cap`` the largest τ² returned."""
+    t = t0 if np.sum(r2 / (v + t0)) > dof else 0.0
+    for _ in range(50):
+        w = 1.0 / (v + t)
+        f = float(np.sum(r2 * w)) - dof
+        if f <= 0:
+            break
+        step = f / float(np.sum(r2 * w * w))
+        t += step
+        if step <= 1e-12 * t:
+            break
+    return min(t, cap)
+
+
 def fit_pose_stats(
     stats: PoseStats,
     gravity: float,
@@ -371,17 +468,7 @@ def fit_pose_stats(
     dof = len(stats.mean) - k
     tau2 = 0.0
     if between_poses and dof > 0 and chi2 > dof:
-        lo, hi = 0.0, float(np.max(r**2)) * 10 + 1e-30
-        for _ in range(40):  # Paule–Mandel: Σ rᵢ²/(vᵢ + τ²) = dof
-            mid = 0.5 * (lo + hi)
-            _, _, rm = refit(mid)
-            if np.sum(rm**2 / (v + mid)) > dof:
-                lo = mid
-            else:
-                hi = mid
-            if hi - lo < 1e-3 * hi:
-                break
-        tau2 = hi
+        tau2 = paule_mandel(lambda t: refit(t)[2], r, v, dof)
         result, p, r = refit(tau2)
     free = free_parameters(model)
     means = eff(result)
