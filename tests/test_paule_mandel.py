@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
 from imucal.algo import multi_position as mp
 
 G = 9.80665

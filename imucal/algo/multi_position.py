@@ -26,9 +26,8 @@ _TRI = ((1, 0), (2, 0), (2, 1))  # positions of α_yz, α_zy, α_zx in L
 
 def forward_matrix(scale: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """A = L(α)·S(s) of the forward model l = A·a + b."""
-    lower = np.eye(3)
-    for (i, j), v in zip(_TRI, angles, strict=True):
-        lower[i, j] = v
+    a_yz, a_zy, a_zx = angles  # the entries of L at _TRI
+    lower = np.array([[1.0, 0.0, 0.0], [a_yz, 1.0, 0.0], [a_zy, a_zx, 1.0]], dtype=np.float64)
     return lower * np.asarray(scale)[None, :]
 
 
@@ -143,25 +142,34 @@ def scaled_condition(h: np.ndarray) -> float:
     return float(np.linalg.cond(h / np.outer(d, d)))
 
 
-def residuals(p: np.ndarray, x: np.ndarray, gravity: float) -> np.ndarray:
-    """r_i = ‖C(l_i − b)‖ − g for parameters p = (b, s, α)."""
+def _calibrated(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, u = C(l − b) N×3, ‖u‖ N) for parameters p = (b, s, α): what the residuals and
+    their Jacobian at p are made of (:func:`fit` computes them once per trial point)."""
     c = np.linalg.inv(forward_matrix(p[3:6], p[6:9]))
-    return np.linalg.norm((x - p[:3]) @ c.T, axis=1) - gravity
-
-
-def jacobian(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(u = C(l − b) N×3, J N×9 = ∂r/∂p), analytic (module docstring)."""
-    s = p[3:6]
-    c = np.linalg.inv(forward_matrix(s, p[6:9]))
     u = (x - p[:3]) @ c.T
-    n = np.linalg.norm(u, axis=1)
+    return c, u, np.sqrt(np.add.reduce(u * u, axis=1))  # np.linalg.norm(u, axis=1)'s sum
+
+
+def _jacobian_of(s: np.ndarray, c: np.ndarray, u: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """J N×9 = ∂r/∂p at scale ``s`` from :func:`_calibrated`'s (C, u, ‖u‖)."""
     e = u / n[:, None]  # ∂r/∂u
-    jac = np.empty((len(x), 9))
+    jac = np.empty((len(u), 9))
     jac[:, 0:3] = -e @ c  # ∂u/∂b = −C
     jac[:, 3:6] = -e * u / s[None, :]  # ∂u/∂s_j = −e_j u_j / s_j
     for k, (i, j) in enumerate(_TRI):  # ∂u/∂α_ij = −C e_i s_j u_j
         jac[:, 6 + k] = -(e @ c[:, i]) * s[j] * u[:, j]
-    return u, jac
+    return jac
+
+
+def residuals(p: np.ndarray, x: np.ndarray, gravity: float) -> np.ndarray:
+    """r_i = ‖C(l_i − b)‖ − g for parameters p = (b, s, α)."""
+    return _calibrated(p, x)[2] - gravity
+
+
+def jacobian(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u = C(l − b) N×3, J N×9 = ∂r/∂p), analytic (module docstring)."""
+    c, u, n = _calibrated(p, x)
+    return u, _jacobian_of(p[3:6], c, u, n)
 
 
 def fit(
@@ -193,12 +201,15 @@ def fit(
     def eff(p):
         return x if dt is None else x - dt[:, None] * p[9:12]
 
-    def res(p):
-        r = residuals(p[:9], eff(p), gravity)
+    def state(p):  # what the residuals and the Jacobian at p are made of, computed once
+        return (p, *_calibrated(p[:9], eff(p)))
+
+    def res(st):
+        r = st[3] - gravity
         return r if sw is None else r * sw
 
-    def jac_of(p):
-        _, j = jacobian(p[:9], eff(p))
+    def jac_of(st):
+        j = _jacobian_of(st[0][3:6], *st[1:])
         if dt is not None:
             j = np.hstack([j, j[:, :3] * dt[:, None]])
         j = j[:, free]
@@ -217,25 +228,29 @@ def fit(
     p[~free9] = NOMINAL[~free9]
     if dt is not None:
         p = np.concatenate([p, np.zeros(3)])
-    r = res(p)
+    st = state(p)
+    r = res(st)
     cost = 0.5 * r @ r
-    rms_start = float(np.sqrt(np.mean(residuals(p[:9], eff(p), gravity) ** 2)))
+    rms_start = float(np.sqrt(np.mean((st[3] - gravity) ** 2)))
     lam = 1e-3
     iterations = 0
+    jac = None  # the Jacobian at p, once computed
     for _ in range(max_iter):
         iterations += 1
-        jac = jac_of(p)
+        jac = jac_of(st)
         h = jac.T @ jac
         grad = jac.T @ r
+        damp, neg_grad = np.diag(np.diag(h)), -grad
         improved = False
         for _ in range(30):
             step = np.zeros(n_par)
-            step[free] = np.linalg.solve(h + lam * np.diag(np.diag(h)), -grad)
+            step[free] = np.linalg.solve(h + lam * damp, neg_grad)
             p_new = p + step
             if p_new[3:6].min() <= 0:
                 lam *= 10
                 continue
-            r_new = res(p_new)
+            st_new = state(p_new)
+            r_new = res(st_new)
             cost_new = 0.5 * r_new @ r_new
             if cost_new <= cost:
                 improved = True
@@ -244,11 +259,12 @@ def fit(
         if not improved:
             break
         done = cost - cost_new <= tol * max(cost, 1e-300) or np.max(np.abs(step)) < 1e-14
-        p, r, cost = p_new, r_new, cost_new
+        p, r, cost, st, jac = p_new, r_new, cost_new, st_new, None
         lam = max(lam / 10, 1e-12)
         if done:
             break
-    jac = jac_of(p)
+    if jac is None:
+        jac = jac_of(st)
     h = jac.T @ jac
     k = int(free.sum())
     dof = max(len(x) - k, 1)
@@ -261,7 +277,7 @@ def fit(
         cov[np.ix_(free, free)] = np.nan
     return MultiPositionFit(
         bias=p[:3].copy(), scale=p[3:6].copy(), angles=p[6:9].copy(), cov=cov[:9, :9],
-        residual_rms=float(np.sqrt(np.mean(residuals(p[:9], eff(p), gravity) ** 2))),
+        residual_rms=float(np.sqrt(np.mean((st[3] - gravity) ** 2))),
         residual_rms_start=rms_start,
         cost=float(cost), iterations=iterations, samples=len(x), normal_condition=cond,
         model=model, temp_coef=None if dt is None else p[9:12].copy(),
