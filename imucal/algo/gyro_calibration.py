@@ -559,18 +559,23 @@ def fit_gyro_rotations(gyro: np.ndarray, t: np.ndarray, bias: np.ndarray,
 def _gauss_newton(resid, p: np.ndarray, max_iter: int, jacobian=None):
     """Levenberg–Marquardt-damped Gauss–Newton on ``resid`` from ``p``: (p, r, JᵀJ, RMS of
     the residual at the start). ``jacobian(p)``: resid's Jacobian at p (without it, central
-    differences, :func:`_jacobian`)."""
+    differences, :func:`_jacobian`). A step refused leaves p as it was, and the next one is
+    taken from the same Jacobian (at convergence the damping rises through a dozen refusals,
+    each of which computed it again, the moves' integration with its derivative)."""
     r = resid(p)
     rms0 = float(np.sqrt(np.mean(r * r)))
     lam = 1e-6
     h = np.eye(len(p))
+    jac = None  # the Jacobian at p, once computed
     for _ in range(max_iter):
-        jac = _jacobian(resid, p, len(r)) if jacobian is None else jacobian(p)
-        h = jac.T @ jac
-        step = np.linalg.solve(h + lam * np.diag(np.diag(h)), -jac.T @ r)
+        if jac is None:
+            jac = _jacobian(resid, p, len(r)) if jacobian is None else jacobian(p)
+            h = jac.T @ jac
+            damp, neg_grad = np.diag(np.diag(h)), -jac.T @ r
+        step = np.linalg.solve(h + lam * damp, neg_grad)
         r_new = resid(p + step)
         if r_new @ r_new < r @ r:
-            p, r = p + step, r_new
+            p, r, jac = p + step, r_new, None
             lam = max(lam / 10, 1e-12)
             if np.abs(step).max() < 1e-10:
                 break
