@@ -26,9 +26,8 @@ _TRI = ((1, 0), (2, 0), (2, 1))  # positions of α_yz, α_zy, α_zx in L
 
 def forward_matrix(scale: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """A = L(α)·S(s) of the forward model l = A·a + b."""
-    lower = np.eye(3)
-    for (i, j), v in zip(_TRI, angles, strict=True):
-        lower[i, j] = v
+    a_yz, a_zy, a_zx = angles  # the entries of L at _TRI
+    lower = np.array([[1.0, 0.0, 0.0], [a_yz, 1.0, 0.0], [a_zy, a_zx, 1.0]], dtype=np.float64)
     return lower * np.asarray(scale)[None, :]
 
 
@@ -143,25 +142,34 @@ def scaled_condition(h: np.ndarray) -> float:
     return float(np.linalg.cond(h / np.outer(d, d)))
 
 
-def residuals(p: np.ndarray, x: np.ndarray, gravity: float) -> np.ndarray:
-    """r_i = ‖C(l_i − b)‖ − g for parameters p = (b, s, α)."""
+def _calibrated(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, u = C(l − b) N×3, ‖u‖ N) for parameters p = (b, s, α): what the residuals and
+    their Jacobian at p are made of (:func:`fit` computes them once per trial point)."""
     c = np.linalg.inv(forward_matrix(p[3:6], p[6:9]))
-    return np.linalg.norm((x - p[:3]) @ c.T, axis=1) - gravity
-
-
-def jacobian(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(u = C(l − b) N×3, J N×9 = ∂r/∂p), analytic (module docstring)."""
-    s = p[3:6]
-    c = np.linalg.inv(forward_matrix(s, p[6:9]))
     u = (x - p[:3]) @ c.T
-    n = np.linalg.norm(u, axis=1)
+    return c, u, np.sqrt(np.add.reduce(u * u, axis=1))  # np.linalg.norm(u, axis=1)'s sum
+
+
+def _jacobian_of(s: np.ndarray, c: np.ndarray, u: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """J N×9 = ∂r/∂p at scale ``s`` from :func:`_calibrated`'s (C, u, ‖u‖)."""
     e = u / n[:, None]  # ∂r/∂u
-    jac = np.empty((len(x), 9))
+    jac = np.empty((len(u), 9))
     jac[:, 0:3] = -e @ c  # ∂u/∂b = −C
     jac[:, 3:6] = -e * u / s[None, :]  # ∂u/∂s_j = −e_j u_j / s_j
     for k, (i, j) in enumerate(_TRI):  # ∂u/∂α_ij = −C e_i s_j u_j
         jac[:, 6 + k] = -(e @ c[:, i]) * s[j] * u[:, j]
-    return u, jac
+    return jac
+
+
+def residuals(p: np.ndarray, x: np.ndarray, gravity: float) -> np.ndarray:
+    """r_i = ‖C(l_i − b)‖ − g for parameters p = (b, s, α)."""
+    return _calibrated(p, x)[2] - gravity
+
+
+def jacobian(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u = C(l − b) N×3, J N×9 = ∂r/∂p), analytic (module docstring)."""
+    c, u, n = _calibrated(p, x)
+    return u, _jacobian_of(p[3:6], c, u, n)
 
 
 def fit(
@@ -193,12 +201,15 @@ def fit(
     def eff(p):
         return x if dt is None else x - dt[:, None] * p[9:12]
 
-    def res(p):
-        r = residuals(p[:9], eff(p), gravity)
+    def state(p):  # what the residuals and the Jacobian at p are made of, computed once
+        return (p, *_calibrated(p[:9], eff(p)))
+
+    def res(st):
+        r = st[3] - gravity
         return r if sw is None else r * sw
 
-    def jac_of(p):
-        _, j = jacobian(p[:9], eff(p))
+    def jac_of(st):
+        j = _jacobian_of(st[0][3:6], *st[1:])
         if dt is not None:
             j = np.hstack([j, j[:, :3] * dt[:, None]])
         j = j[:, free]
@@ -217,25 +228,29 @@ def fit(
     p[~free9] = NOMINAL[~free9]
     if dt is not None:
         p = np.concatenate([p, np.zeros(3)])
-    r = res(p)
+    st = state(p)
+    r = res(st)
     cost = 0.5 * r @ r
-    rms_start = float(np.sqrt(np.mean(residuals(p[:9], eff(p), gravity) ** 2)))
+    rms_start = float(np.sqrt(np.mean((st[3] - gravity) ** 2)))
     lam = 1e-3
     iterations = 0
+    jac = None  # the Jacobian at p, once computed
     for _ in range(max_iter):
         iterations += 1
-        jac = jac_of(p)
+        jac = jac_of(st)
         h = jac.T @ jac
         grad = jac.T @ r
+        damp, neg_grad = np.diag(np.diag(h)), -grad
         improved = False
         for _ in range(30):
             step = np.zeros(n_par)
-            step[free] = np.linalg.solve(h + lam * np.diag(np.diag(h)), -grad)
+            step[free] = np.linalg.solve(h + lam * damp, neg_grad)
             p_new = p + step
             if p_new[3:6].min() <= 0:
                 lam *= 10
                 continue
-            r_new = res(p_new)
+            st_new = state(p_new)
+            r_new = res(st_new)
             cost_new = 0.5 * r_new @ r_new
             if cost_new <= cost:
                 improved = True
@@ -244,11 +259,12 @@ def fit(
         if not improved:
             break
         done = cost - cost_new <= tol * max(cost, 1e-300) or np.max(np.abs(step)) < 1e-14
-        p, r, cost = p_new, r_new, cost_new
+        p, r, cost, st, jac = p_new, r_new, cost_new, st_new, None
         lam = max(lam / 10, 1e-12)
         if done:
             break
-    jac = jac_of(p)
+    if jac is None:
+        jac = jac_of(st)
     h = jac.T @ jac
     k = int(free.sum())
     dof = max(len(x) - k, 1)
@@ -261,7 +277,7 @@ def fit(
         cov[np.ix_(free, free)] = np.nan
     return MultiPositionFit(
         bias=p[:3].copy(), scale=p[3:6].copy(), angles=p[6:9].copy(), cov=cov[:9, :9],
-        residual_rms=float(np.sqrt(np.mean(residuals(p[:9], eff(p), gravity) ** 2))),
+        residual_rms=float(np.sqrt(np.mean((st[3] - gravity) ** 2))),
         residual_rms_start=rms_start,
         cost=float(cost), iterations=iterations, samples=len(x), normal_condition=cond,
         model=model, temp_coef=None if dt is None else p[9:12].copy(),
@@ -326,6 +342,103 @@ def _floor_weights(p: np.ndarray, stats: PoseStats, pooled: np.ndarray) -> np.nd
     return np.einsum("ij,jk,ik->i", a, pooled, a) / stats.count
 
 
+PM_SEEDS = 4
+"""Refits at most :func:`paule_mandel` spends on seeding its bisection."""
+PM_SEED_STEP = 2e-5
+"""Relative distance either side of the seeds' root estimate at which :func:`paule_mandel`
+brackets it (well inside the bisection's final 1e-3 step)."""
+
+
+def paule_mandel(residuals_at, r0: np.ndarray, v: np.ndarray, dof: int,
+                 seeds: int = PM_SEEDS) -> float:
+    """The between-pose scatter τ² with Σ rᵢ(τ²)²/(vᵢ + τ²) = dof (Paule–Mandel), where
+    ``residuals_at(τ²)`` refits with weights 1/(vᵢ + τ²) and returns the residuals; ``r0``: the
+    residuals at τ² = 0 (whose sum exceeds ``dof``).
+
+    The result is the bisection's: τ² in (0, 10·max r0² + 1e-30], halved until the bracket
+    is narrower than 1e-3 of its upper end, at most 40 times, and the upper end returned. The
+    sum falls as τ² grows (it is the minimum over the parameters of a sum of terms that each
+    fall), so a probe that left the sum above ``dof`` at τ²ₐ says so for every τ² ≤ τ²ₐ, and
+    one at or below it at τ²_b for every τ² ≥ τ²_b: the bisection refits only at midpoints
+    that no probe so far decides. The probes are seeded near the root: τ² that solves the
+    equation with the last residuals held fixed (Newton, a few refits, each from the last
+    one's residuals), then either side of it by :data:`PM_SEED_STEP`, so that the
+    bisection's midpoints, of which only the last few come near the root, are mostly decided
+    already — about 7 refits instead of 15–20, the same τ² to the bit."""
+    above = 0.0  # the largest τ² known to leave the sum above dof (τ² = 0: r0's)
+    below = math.inf  # the smallest known to leave it at or below dof
+
+    def probe(t: float) -> np.ndarray:
+        nonlocal above, below
+        rt = residuals_at(t)
+        if np.sum(rt**2 / (v + t)) > dof:
+            above = max(above, t)
+        else:
+            below = min(below, t)
+        return rt
+
+    lo, hi = 0.0, float(np.max(r0**2)) * 10 + 1e-30
+    r2 = r0**2
+    t = 0.0
+    for i in range(seeds):
+        t_new = _fixed_residual_root(r2, v, dof, t if i else 0.0, hi)
+        if i == seeds - 2 or (i and abs(t_new - t) <= PM_SEED_STEP * 0.5 * t_new):
+            for side in (1.0 - PM_SEED_STEP, 1.0 + PM_SEED_STEP):  # bracket the estimate
+                if above < t_new * side < below:
+                    probe(t_new * side)
+            break
+        t = t_new
+        r2 = probe(t) ** 2
+    for _ in range(40):  # the bisection, its decisions from the probes where they tell
+        mid = 0.5 * (lo + hi)
+        if mid <= above:
+            lo = mid
+        elif mid >= below:
+            hi = mid
+        elif np.sum(probe(mid) ** 2 / (v + mid)) > dof:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-3 * hi:
+            break
+    return hi
+
+
+def paule_mandel_reference(residuals_at, r0: np.ndarray, v: np.ndarray, dof: int) -> float:
+    """:func:`paule_mandel` as plain bisection, a refit at every midpoint (its reference:
+    tests/test_paule_mandel.py keeps the two equal to the bit)."""
+    lo, hi = 0.0, float(np.max(r0**2)) * 10 + 1e-30
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        rm = residuals_at(mid)
+        if np.sum(rm**2 / (v + mid)) > dof:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-3 * hi:
+            break
+    return hi
+
+
+def _fixed_residual_root(r2: np.ndarray, v: np.ndarray, dof: int, t0: float,
+                         cap: float) -> float:
+    """τ² ≥ 0 with Σ r2ᵢ/(vᵢ + τ²) = dof for fixed squared residuals r2 (Newton from below:
+    the sum is convex and falls in τ², so from a point where it exceeds dof the steps rise
+    to the root); ``t0`` where to start (moved to 0 if the sum is not above dof there),
+    ``cap`` the largest τ² returned."""
+    t = t0 if np.sum(r2 / (v + t0)) > dof else 0.0
+    for _ in range(50):
+        w = 1.0 / (v + t)
+        f = float(np.sum(r2 * w)) - dof
+        if f <= 0:
+            break
+        step = f / float(np.sum(r2 * w * w))
+        t += step
+        if step <= 1e-12 * t:
+            break
+    return min(t, cap)
+
+
 def fit_pose_stats(
     stats: PoseStats,
     gravity: float,
@@ -371,17 +484,7 @@ def fit_pose_stats(
     dof = len(stats.mean) - k
     tau2 = 0.0
     if between_poses and dof > 0 and chi2 > dof:
-        lo, hi = 0.0, float(np.max(r**2)) * 10 + 1e-30
-        for _ in range(40):  # Paule–Mandel: Σ rᵢ²/(vᵢ + τ²) = dof
-            mid = 0.5 * (lo + hi)
-            _, _, rm = refit(mid)
-            if np.sum(rm**2 / (v + mid)) > dof:
-                lo = mid
-            else:
-                hi = mid
-            if hi - lo < 1e-3 * hi:
-                break
-        tau2 = hi
+        tau2 = paule_mandel(lambda t: refit(t)[2], r, v, dof)
         result, p, r = refit(tau2)
     free = free_parameters(model)
     means = eff(result)
