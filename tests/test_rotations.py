@@ -62,3 +62,24 @@ def test_unknown_and_custom_codes():
     assert ardupilot_rotation(100) is None and ardupilot_rotation(44) is None
     assert ardupilot_rotation_name(8) == "ROTATION_ROLL_180"
     assert ardupilot_rotation_name(101) == "ROTATION_CUSTOM_1"
+
+
+def test_quaternion_cross_and_rotate_equal_np_cross_to_the_bit():
+    """imucal.algo.quaternion.cross (what rotate uses) against np.cross, and rotate against
+    its np.cross form, byte for byte: broadcast either way, stacked, single vectors, signed
+    zeros."""
+    from imucal.algo import quaternion as quat
+
+    def rotate_np(q, v):
+        q, v = np.asarray(q, float), np.asarray(v, float)
+        t = 2.0 * np.cross(q[..., 1:], v)
+        return v + q[..., :1] * t + np.cross(q[..., 1:], t)
+
+    rng = np.random.default_rng(0)
+    for shq, shv in [((4,), (500, 3)), ((500, 4), (3,)), ((500, 4), (500, 3)), ((4,), (3,)),
+                     ((7, 50, 4), (50, 3)), ((1, 4), (20, 3))]:
+        q, v = rng.normal(size=shq), rng.normal(size=shv)
+        q.flat[::7], v.flat[::5] = 0.0, -0.0
+        for got, want in ((quat.cross(q[..., 1:], v), np.cross(q[..., 1:], v)),
+                          (quat.rotate(q, v), rotate_np(q, v))):
+            assert got.shape == want.shape and got.tobytes() == want.tobytes()
