@@ -10,15 +10,19 @@ imported when a module asks for it.
 
 Inside ``with plain_below(rows)`` a kernel not compiled yet in this process, called on at most
 ``rows`` rows (its longest array argument), runs as plain Python instead — its own source,
-interpreted, and the kernels it calls likewise. For a short recording that is faster end to end:
-loading numba and a kernel from its cache costs ≈ 0.5–1 s, interpreting a per-sample loop over a
-few thousand samples tens of milliseconds. The caller chooses it for kernels of plain arithmetic
-that are cheap per sample (``analysis/fuse.py``, ``analysis/calibrate.py``), whose interpreted
-result is the compiled one to the bit (``tests/test_startup.py`` runs both). A kernel too slow
-interpreted names a vectorised twin, ``njit(..., plain=twin)`` (same arguments, same outputs to
-rounding, a test beside it keeps them equal); it then decides at every call, also after it was
-compiled, so a result depends only on the input and the caller, not on what ran before in the
-process. ``IMUCAL_JIT=always`` in the environment turns it off (every kernel compiled).
+interpreted, and the kernels it calls likewise — while numba is not loaded. For a short
+recording that is faster end to end: loading numba and a kernel from its cache costs ≈ 0.5–1 s,
+interpreting a per-sample loop over a few thousand samples tens of milliseconds. Once numba is
+loaded (another kernel ran compiled), a kernel loads from its cache (≈ 25–100 ms, once) instead
+of being interpreted again at every call (≈ 10 µs a row: gyro_scale's grid interpreted the
+strapdown over a recording 3–24 times in a process that had numba loaded already). The caller
+chooses it for kernels of plain arithmetic that are cheap per sample (``analysis/fuse.py``,
+``analysis/calibrate.py``), whose interpreted result is the compiled one to the bit
+(``tests/test_startup.py`` runs both). A kernel too slow interpreted names a vectorised twin,
+``njit(..., plain=twin)`` (same arguments, same outputs to rounding, a test beside it keeps them
+equal); it then decides at every call, also after it was compiled, so a result depends only on
+the input and the caller, not on what ran before in the process. ``IMUCAL_JIT=always`` in the
+environment turns it off (every kernel compiled).
 
 The package build compiles every kernel ahead (``imucal/_warmup.py``, which ``setup.py`` runs
 on the built modules), so that ``pip install .`` installs numba's cache beside the sources and
@@ -36,6 +40,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import sys
 import types
 from collections.abc import Callable, Iterator
 from contextvars import ContextVar
@@ -106,7 +111,10 @@ class LazyKernel:
         if self._dispatcher is None or self.plain is not None:
             limit = _plain_rows.get()
             if limit and _rows(args) <= limit:
-                return (self.plain or self.py_func)(*args, **kwargs)
+                if self.plain is not None:
+                    return self.plain(*args, **kwargs)
+                if "numba" not in sys.modules:  # loading numba costs more than interpreting
+                    return self.py_func(*args, **kwargs)
         return self.compiled()(*args, **kwargs)
 
     def __getattr__(self, name: str) -> Any:  # signatures, overloads, … of the dispatcher
