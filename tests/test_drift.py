@@ -297,6 +297,27 @@ def test_nnls_equals_bounded_least_squares_reference():
     assert np.allclose(fast[big], slow[big], rtol=1e-4), (fast, slow)
 
 
+def test_the_irls_convergence_test_is_np_allclose():
+    """nnls_irls's stop (noise_model._allclose_rel, np.allclose's test written out for finite
+    values) answers as np.allclose(rtol=1e-6, atol=0) on values at and about the tolerance,
+    zeros of either sign, infinities and NaN, so the fit stops where it did."""
+    import warnings
+
+    from imucal.algo import noise_model as nm
+
+    rng = np.random.default_rng(0)
+    specials = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1e-300, 1.0, 1.0 + 1e-6])
+    for _ in range(3000):
+        n = int(rng.integers(1, 6))
+        b = rng.choice(specials, n) if rng.random() < 0.4 else rng.normal(size=n)
+        with np.errstate(all="ignore"):
+            a = (b * (1 + rng.choice([0.0, 1e-7, 9.9e-7, 1e-6, 1.01e-6, 1e-5], n))
+                 if rng.random() < 0.7 else rng.choice(specials, n))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # and warns of nothing
+            assert nm._allclose_rel(a, b, 1e-6) == np.allclose(a, b, rtol=1e-6, atol=0.0)
+
+
 def test_kalibr_file_never_holds_null(tmp_path, gappy_session):
     """60 s cannot show a random walk: the file holds an upper bound, says so, and the bound is
     not below the simulated truth."""

@@ -199,6 +199,16 @@ class NoiseFit:
         return out
 
 
+def _allclose_rel(a: np.ndarray, b: np.ndarray, rtol: float) -> bool:
+    """``np.allclose(a, b, rtol=rtol, atol=0.0)``, its test written out for finite values
+    (|a − b| ≤ rtol·|b|; np.allclose itself where any is not): the same answer without
+    isclose's dispatch, which took half of :func:`nnls_irls`' time on the few parameters it
+    compares."""
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        return bool(np.allclose(a, b, rtol=rtol, atol=0.0))
+    return bool((np.abs(a - b) <= rtol * np.abs(b)).all())  # finite: a == b is within it
+
+
 def nnls_irls(basis: np.ndarray, var: np.ndarray, edf: np.ndarray,
               iterations: int = 6) -> tuple[np.ndarray, float, np.ndarray]:
     """θ ≥ 0 minimising Σ (var − Bθ)²·ν/(2m²) with m = Bθ (iterated), and its χ² and the
@@ -212,12 +222,12 @@ def nnls_irls(basis: np.ndarray, var: np.ndarray, edf: np.ndarray,
     for _ in range(iterations):
         w = half / m
         jw = basis * w[:, None]
-        norm = np.linalg.norm(jw, axis=0)
+        norm = np.sqrt(np.add.reduce(jw * jw, axis=0))  # np.linalg.norm(jw, axis=0)'s sum
         norm[norm == 0] = 1.0
         sol, _ = nnls(jw / norm, var * w, maxiter=50 * basis.shape[1])
         new = sol / norm
         m_new = basis @ new
-        done = np.allclose(new, theta, rtol=1e-6, atol=0.0)
+        done = _allclose_rel(new, theta, 1e-6)
         theta = new
         if not np.all(m_new > 0):  # the band-limit term overshoots: a poor model, no weights
             m = np.maximum(m_new, 1e-6 * var)
