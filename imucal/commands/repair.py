@@ -95,8 +95,12 @@ def refuse_what_repair_does_not_take(path: Path) -> None:
 
     if not path.exists() or (path.is_dir() and log_kind(path) is None):
         return  # the session reader names these
+    from imucal.logs.rosbag import mcap_library
+
     kind = log_kind(path)
-    if kind is not None and not (kind == "rosbag" and is_session_file(path)):
+    if kind is not None and not (kind == "rosbag" and is_session_file(path) and
+                                 mcap_library(path).startswith("imucal")):
+        # a ROS 2 MCAP bag too, whole or cut short (T11-1): every command reads it
         what = {"ulog": "a PX4 ULog", "dataflash": "an ArduPilot DataFlash log",
                 "rosbag": "a ROS bag"}[kind]
         raise ImucalError(

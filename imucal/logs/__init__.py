@@ -43,6 +43,11 @@ def log_kind(path: Path) -> str | None:
         from imucal.session import schema as ss
 
         topics = rosbag.mcap_imu_topics(path)
+        if topics is None:  # no summary (cut short): the channels its data section declares
+            topics = rosbag.mcap_stream_topics(path)
+            writer = rosbag.mcap_library(path)
+            if topics is None and writer and "imucal" not in writer:
+                return "rosbag"  # cut before its channels, and not imucal's: a bag (T11-1)
         if topics is not None and topics.get(ss.SAMPLE_TOPIC) != ss.SAMPLE_SCHEMA and \
                 topics.get(ss.SAMPLE_BLOCK_TOPIC) not in ss.BLOCK_FIELDS and \
                 rosbag.IMU_TYPE in topics.values():

@@ -51,7 +51,27 @@ def bag_path(path: Path) -> Path:
     if storage_kind(path) == "sqlite" and path.suffix.lower() == ".db3" and \
             (path.parent / "metadata.yaml").exists():
         return path.parent
-    return path
+    lone = lone_storage(path)
+    return lone if lone is not None else path
+
+
+def lone_storage(path: Path) -> Path | None:
+    """The one .mcap or .db3 bag file of a bag folder that has no metadata.yaml (rosbag2
+    writes it when the recording closes: a ``ros2 bag record`` killed leaves the folder
+    without it; T11-1), None for anything else."""
+    if not path.is_dir() or (path / "metadata.yaml").exists():
+        return None
+    files = [p for p in path.iterdir() if p.suffix.lower() in (".mcap", ".db3") and p.is_file()]
+    if len(files) != 1 or storage_kind(files[0]) not in ("mcap", "sqlite"):
+        return None
+    if storage_kind(files[0]) == "mcap":
+        from imucal.session import schema as ss
+
+        topics = mcap_imu_topics(files[0]) or mcap_stream_topics(files[0]) or {}
+        if IMU_TYPE not in topics.values() or ss.SAMPLE_TOPIC in topics or \
+                ss.SAMPLE_BLOCK_TOPIC in topics:
+            return None
+    return files[0]
 
 
 @contextmanager
@@ -81,7 +101,10 @@ def openable(path: Path) -> Iterator[Path]:
 
 
 def is_bag_dir(path: Path) -> bool:
-    return path.is_dir() and (path / "metadata.yaml").exists()
+    """A bag folder: its metadata.yaml, or (a recording killed before it was written) one bag
+    file (:func:`lone_storage`)."""
+    return path.is_dir() and ((path / "metadata.yaml").exists() or
+                              lone_storage(path) is not None)
 
 
 _TAIL = 1 + 8 + 20 + 8
@@ -212,13 +235,254 @@ def _decode(reader, con, raws: list[bytes], log_ns: np.ndarray) -> _ImuMessages:
             "accel": arr[:, 9:12], "frame": frame}
 
 
+class McapStream:
+    """What an MCAP file without its summary (a recording cut short: a ``ros2 bag record``
+    killed by a crash or power loss) holds, walked record by record from its start: its
+    schemas, channels and messages up to the last complete one — the complete chunks, and the
+    complete records of a chunk cut short (its start, decompressed as far as it goes)."""
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, str] = {}
+        self.channels: dict[int, tuple[str, int, str]] = {}
+        """channel id → (topic, schema id, message encoding)."""
+        self.messages: dict[int, tuple[list[bytes], list[int]]] = {}
+        """channel id → (message bodies, log times in ns)."""
+        self.end = 8
+        """The byte after the last complete record read."""
+        self.ended = False
+        """Whether the walk reached the data section's end (DataEnd, Footer): not cut short."""
+        self.bad_chunks = 0
+        """Complete chunks whose records failed their CRC or did not decompress: skipped."""
+
+    def topics(self) -> dict[str, str]:
+        return {topic: self.schemas.get(sid, "") for topic, sid, _enc in self.channels.values()}
+
+    def count(self) -> int:
+        return sum(len(m[0]) for m in self.messages.values())
+
+
+def _walk_records(data, stream: McapStream, first_message: bool) -> tuple[int, bool]:
+    """Schema, Channel and Message records of ``data`` (a chunk's records, or the file from
+    byte 8) into ``stream``: (the end of the last complete record, whether to stop: a message
+    seen when ``first_message``, or the data section's end)."""
+    import struct
+
+    from imucal.session import records as mr
+
+    pos = 0
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from("<BQ", data, pos)
+        body = pos + 9
+        if length > _RECORD_LIMIT or body + length > len(data):
+            break
+        cur = mr.Cursor(data, body)
+        if op == mr.OP_SCHEMA:
+            sid, sname = cur.u16(), cur.str()
+            stream.schemas[sid] = sname
+        elif op == mr.OP_CHANNEL:
+            cid, sid, topic, enc = cur.u16(), cur.u16(), cur.str(), cur.str()
+            stream.channels[cid] = (topic, sid, enc)
+        elif op == mr.OP_MESSAGE:
+            cid, _seq, log_ns = cur.u16(), cur.u32(), cur.u64()
+            cur.u64()  # publish time
+            if cid in stream.channels:
+                raws, times = stream.messages.setdefault(cid, ([], []))
+                raws.append(bytes(data[cur.pos:body + length]))
+                times.append(log_ns)
+            if first_message:
+                return body + length, True
+        elif op in (mr.OP_DATA_END, mr.OP_FOOTER):
+            return body + length, True
+        pos = body + length
+    return pos, False
+
+
+def mcap_stream(path: Path, first_message: bool = False) -> McapStream:
+    """:class:`McapStream` of an MCAP file (``first_message``: only as far as the first
+    message, what tells a ROS bag from an imucal session by its channels)."""
+    import struct
+    import zlib
+
+    from imucal.session import records as mr
+
+    stream = McapStream()
+    with open(path, "rb") as f:
+        data = f.read(8)
+        pos = 8
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                break
+            op, length = struct.unpack("<BQ", head)
+            if length > _RECORD_LIMIT:
+                break
+            if op != mr.OP_CHUNK:
+                data = head + f.read(length)
+                end, stop = _walk_records(data, stream, first_message)
+                if end < len(data):  # cut inside this record
+                    break
+                stream.end = pos = pos + len(data)
+                if stop:
+                    stream.ended = op in (mr.OP_DATA_END, mr.OP_FOOTER)
+                    break
+                continue
+            body = f.read(length)
+            cut = len(body) < length
+            try:
+                cur = mr.Cursor(body, 0)
+                cur.u64(), cur.u64()  # message start and end times
+                size, crc, compression = cur.u64(), cur.u32(), cur.str()
+                n = cur.u64()
+                records = body[cur.pos:cur.pos + n]
+                if cut:
+                    records = _partial(records, compression)
+                else:
+                    records = mr.decompress(records, compression, size)
+                    if len(records) != size or crc and zlib.crc32(records) != crc:
+                        raise ValueError("chunk CRC")
+            except (ValueError, struct.error, ImportError):
+                if cut:
+                    break
+                stream.bad_chunks += 1
+                pos += 9 + length
+                continue
+            end, stop = _walk_records(records, stream, first_message)
+            if cut:
+                break
+            stream.end = pos = pos + 9 + length
+            if stop:
+                break
+    return stream
+
+
+def _partial(data: bytes, compression: str) -> bytes:
+    """The start of a chunk's records from its first bytes (a chunk cut short), decompressed
+    as far as they go."""
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompressobj().decompress(data)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.LZ4FrameDecompressor().decompress(data)
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def mcap_library(path: Path) -> str:
+    """The writer an MCAP file's Header record names (``imucal 0.x; …``, ``rosbags-0.11.9``),
+    "" when it cannot be read."""
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8 + 9 + 1024)
+        op, length = struct.unpack_from("<BQ", head, 8)
+        if op != 0x01:
+            return ""
+        n = struct.unpack_from("<I", head, 17)[0]
+        m = struct.unpack_from("<I", head, 21 + n)[0]
+        return head[25 + n:25 + n + m].decode("utf-8", "replace")
+    except (OSError, struct.error):
+        return ""
+
+
+def mcap_stream_topics(path: Path) -> dict[str, str] | None:
+    """topic → schema name of the channels an MCAP file without a summary declares before its
+    first message (None: none can be read)."""
+    try:
+        topics = mcap_stream(path, first_message=True).topics()
+    except (OSError, ValueError):
+        return None
+    return topics or None
+
+
+class _StreamDecoder:
+    """What :func:`_decode` asks of rosbags' reader and connection, for the messages of an MCAP
+    without its summary (rosbags opens none): CDR, deserialised by the ROS 2 typestore."""
+
+    def __init__(self, msgtype: str) -> None:
+        from types import SimpleNamespace
+
+        from rosbags.typesys import Stores, get_typestore
+
+        self._store = get_typestore(Stores.ROS2_HUMBLE)
+        self.msgtype = msgtype
+        self.ext = SimpleNamespace(serialization_format="cdr")
+
+    def deserialize(self, raw: bytes, msgtype: str):
+        return self._store.deserialize_cdr(raw, msgtype)
+
+
+def _read_without_summary(path: Path, bag: Path, sel: SourceSelection) -> LogImu:
+    """A ROS 2 MCAP bag that has no summary (cut short: the recorder killed): its Imu messages
+    up to the last complete one, with a warning (docs/flight-logs.md, "Damaged logs")."""
+    name = str(path)
+    stream = mcap_stream(bag)
+    imu = sorted((topic, cid) for cid, (topic, sid, enc) in stream.channels.items()
+                 if stream.schemas.get(sid) == IMU_TYPE and enc == "cdr")
+    topics = sorted({topic for topic, _sid, _enc in stream.channels.values()})
+    notes: list[str] = []
+    size = bag.stat().st_size
+    read = sum(len(stream.messages.get(cid, ((), ()))[0]) for _t, cid in imu)
+    warns = [f"the bag's MCAP file has no summary at its end (the recording did not end "
+             f"cleanly: cut short at byte {size:,}): read the {read:,} complete Imu message"
+             f"{'s' * (read != 1)} before the cut"
+             + (f"; {stream.bad_chunks} damaged chunk(s) skipped" if stream.bad_chunks else "")]
+    if stream.ended:  # the data section ends whole: the summary alone is damaged or missing
+        warns[0] = (f"the bag's MCAP file has no readable summary (damaged, or never written):"
+                    f" read its {read:,} Imu messages from the data section"
+                    + (f"; {stream.bad_chunks} damaged chunk(s) skipped"
+                       if stream.bad_chunks else ""))
+    sources, streams = [], {}
+    by_topic: dict[str, list[int]] = {}
+    for topic, cid in imu:
+        by_topic.setdefault(topic, []).append(cid)
+    for inst, (topic, cids) in enumerate(by_topic.items()):
+        raws: list[bytes] = []
+        log_ns: list[int] = []
+        for cid in cids:
+            r, t = stream.messages.get(cid, ([], []))
+            raws += r
+            log_ns += t
+        if not raws:
+            sources.append(Source(topic, inst, 0, 0.0, True, True, False, 0.0, 0, (topic,)))
+            continue
+        codec = _StreamDecoder(IMU_TYPE)
+        d = _decode(codec, codec, raws, np.array(log_ns, np.int64))
+        src, streamed = _source_of(topic, inst, d, log_ns, notes)
+        sources.append(src)
+        streams[id(src)] = streamed
+    if not streams:
+        held = f"channels {', '.join(topics)}" if topics else "no channel before the cut"
+        raise ImucalError(
+            f"{name}: the ROS 2 MCAP bag is cut short at byte {size:,} (no summary: the "
+            f"recording did not end cleanly) and holds no complete sensor_msgs/msg/Imu "
+            f"message before it ({held}): copy the bag again (whole), or record again")
+    return _log_imu(name, sel, topics, sources, streams, notes, warns, bag_format(bag))
+
+
 def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     """The selected sensor_msgs/msg/Imu topic of a ROS 2 (or ROS 1) bag."""
+    bag = bag_path(path)
+    if storage_kind(bag) == "mcap" and mcap_imu_topics(bag) is None:
+        log = _read_without_summary(path, bag, sel)  # rosbags opens none (T11-1)
+    else:
+        log = _read_bag(path, bag, sel)
+    if path.is_dir() and bag != path:
+        log.notes.insert(0, f"{path.name} has no metadata.yaml (the recorder did not close the "
+                            f"bag): read its bag file {bag.name}")
+    return log
+
+
+def _read_bag(path: Path, bag: Path, sel: SourceSelection) -> LogImu:
+    """A bag rosbags opens (:func:`read_bag`)."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import Stores, get_typestore
 
     name = str(path)  # the log as the user named it, for the errors
-    bag = bag_path(path)
     notes: list[str] = []
     warns: list[str] = []
     opened = bag
@@ -244,25 +508,9 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                     raws.append(bytes(raw))
                     log_ns.append(t_ns)
                 d = _decode(reader, cons[0], raws, np.array(log_ns, np.int64))
-                stamp = d["stamp"]
-                if stamp.size and (stamp == 0).all():
-                    stamp = np.array(log_ns, np.int64)
-                    notes.append(f"{topic}: header stamps are zero; using the bag's log times")
-                elif stamp.size > 1 and (stamp == stamp[0]).all():
-                    # a driver that fills the header once: no more time than a zero stamp
-                    notes.append(f"{topic}: header.stamp is {int(stamp[0]) // 1_000_000_000}."
-                                 f"{int(stamp[0]) % 1_000_000_000:09d} s on every message (the "
-                                 "driver does not stamp its samples); using the bag's log times")
-                    stamp = np.array(log_ns, np.int64)
-                base = int(stamp.min()) if stamp.size else 0
-                t = (stamp - base) * 1e-9
-                rate, dur, gaps = describe_stream(np.sort(t))
-                src = Source(topic, inst, int(t.size), rate, True, True, False, dur, gaps,
-                             (topic,))
-                if d["frame"]:
-                    src.device_id = d["frame"]
+                src, streamed = _source_of(topic, inst, d, log_ns, notes)
                 sources.append(src)
-                streams[id(src)] = (t, d, base)
+                streams[id(src)] = streamed
     except (AnyReaderError, OSError, ValueError, KeyError) as exc:
         said = _as_named(str(exc), opened, bag)
         raise ImucalError(f"{name}: not a readable {_what(bag)} ({type(exc).__name__}: {said})"
@@ -270,6 +518,36 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     except Exception as exc:  # noqa: BLE001 - rosbags' storage errors have no common base
         raise ImucalError(f"{name}: the bag cannot be read ({type(exc).__name__}: "
                           f"{_as_named(str(exc), opened, bag)})") from None
+    return _log_imu(name, sel, topics, sources, streams, notes, warns, bag_format(bag))
+
+
+def _source_of(topic: str, inst: int, d: _ImuMessages, log_ns: list[int], notes: list[str]
+               ) -> tuple[Source, tuple]:
+    """One Imu topic's Source and its stream (t from its first stamp, the messages, that
+    stamp in ns): ``header.stamp``, or the bag's log times where the stamps are all zero or
+    all the same (a note says so)."""
+    stamp = d["stamp"]
+    if stamp.size and (stamp == 0).all():
+        stamp = np.array(log_ns, np.int64)
+        notes.append(f"{topic}: header stamps are zero; using the bag's log times")
+    elif stamp.size > 1 and (stamp == stamp[0]).all():
+        # a driver that fills the header once: no more time than a zero stamp
+        notes.append(f"{topic}: header.stamp is {int(stamp[0]) // 1_000_000_000}."
+                     f"{int(stamp[0]) % 1_000_000_000:09d} s on every message (the "
+                     "driver does not stamp its samples); using the bag's log times")
+        stamp = np.array(log_ns, np.int64)
+    base = int(stamp.min()) if stamp.size else 0
+    t = (stamp - base) * 1e-9
+    rate, dur, gaps = describe_stream(np.sort(t))
+    src = Source(topic, inst, int(t.size), rate, True, True, False, dur, gaps, (topic,))
+    if d["frame"]:
+        src.device_id = d["frame"]
+    return src, (t, d, base)
+
+
+def _log_imu(name: str, sel: SourceSelection, topics: list[str], sources: list[Source],
+             streams: dict[int, tuple], notes: list[str], warns: list[str], fmt: str) -> LogImu:
+    """The selected source of a bag's Imu topics as the LogImu the analyses take."""
     src = choose([s for s in sources if id(s) in streams] or sources, sel, name, topics)
     if id(src) not in streams:
         raise ImucalError(f"{name}: no sensor_msgs/msg/Imu topic {sel.topic!r}")
@@ -282,7 +560,7 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
         att_q = d["q"][has_q][:, [3, 0, 1, 2]]  # x y z w → w x y z
     meta = {"format": "ROS bag", "source": src.label, "frame_id": d["frame"]}
     return LogImu(t_s=t, accel=d["accel"], gyro=d["gyro"], temp=None, source=src,
-                  sources=sources, format=bag_format(bag),
+                  sources=sources, format=fmt,
                   frame=f"sensor_msgs/Imu frame {d['frame'] or '(none)'} taken as the sensor "
                   "frame (ROS bodies are FLU: +g on z when level, no conversion)",
                   time_base="header.stamp (ns since the Unix epoch)", attitude_t_s=att_t,
