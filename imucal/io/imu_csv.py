@@ -93,7 +93,8 @@ class CsvUnits:
 
 
 def _read_table(path: Path, required: tuple[str, ...], what: str,
-                units: CsvUnits | None = None) -> tuple[pd.DataFrame, dict, str | None]:
+                units: CsvUnits | None = None, checked: bool = False
+                ) -> tuple[pd.DataFrame, dict, str | None]:
     """The table, its columns by lower-case name (a name carrying a unit the contract reads
     there, ``ax [m/s^2]``, by its name: :func:`_header_names`; ``units``: the unit options it
     must agree with, None for a file without them), and the warning when the file's last
@@ -107,6 +108,8 @@ def _read_table(path: Path, required: tuple[str, ...], what: str,
     check_input_file(path)
     if path.stat().st_size == 0:
         raise ImucalError(f"{path}: the file is empty; expected a header row ({', '.join(required)})")
+    if not checked:
+        check_csv_text(path)  # before anything splits a line of it (T11-8)
     _check_separator(path, required)
     import warnings
 
@@ -144,13 +147,13 @@ def _read_table(path: Path, required: tuple[str, ...], what: str,
     missing = [c for c in required if c not in cols]
     if missing and any(_UNIT_IN_NAME.match(c) for c in cols):
         raise ImucalError(
-            f"{path}: {what} CSV lacks column(s) {', '.join(missing)} (has: {', '.join(cols)}): "
+            f"{path}: {what} CSV lacks column(s) {', '.join(missing)} (has: {_names(cols)}): "
             f"the column names carry units; name them {', '.join(required)}"
             + (" (the units by --accel-unit/--gyro-unit)" if units is not None else ""))
     if missing:
         raise ImucalError(
             f"{path}: {what} CSV lacks column(s) {', '.join(missing)} "
-            f"(has: {', '.join(cols) or 'none'}); the header must name {', '.join(required)}"
+            f"(has: {_names(cols) or 'none'}); the header must name {', '.join(required)}"
         )
     cut = _cut_last_line(path) if len(df) else None
     if cut is not None:  # a file cut while being written: its last row is not whole
@@ -160,6 +163,126 @@ def _read_table(path: Path, required: tuple[str, ...], what: str,
                           + (f" ({cut})" if cut else ""))
     _check_short_rows(df, cols, required, path)
     return df, cols, cut
+
+
+def quoted(text: str, limit: int = 40) -> str:
+    """``text`` as an error quotes it: its first ``limit`` characters, control bytes escaped
+    (``'\\x00\\x00…'``), so that no value of a file floods the one line (T11-8)."""
+    shown = repr(text[:limit])
+    return shown[:-1] + "…" + shown[-1] if len(text) > limit else shown
+
+
+def _names(cols) -> str:
+    """A header's names for an error: each as it is, or :func:`quoted` when it is long or holds
+    control characters; the first 12."""
+    names = [c if len(c) <= 40 and c.isprintable() else quoted(c) for c in map(str, cols)]
+    more = len(names) - 12
+    return ", ".join(names[:12]) + (f", … ({more} more)" if more > 0 else "")
+
+
+LINE_LIMIT = 1 << 16
+"""The longest line a CSV of samples holds, bytes: a row of hundreds of columns is a few kB; a
+longer line is damage or no CSV, refused before pandas splits it (it costs ≈ 150× the line's
+size in memory and time: 4 MB, 26 s and 0.6 GB; T11-8)."""
+_TEXT_HEAD = 1 << 16
+"""How much of a file's start :func:`check_csv_text` looks at for its encoding."""
+_BOMS = ((b"\xff\xfe\x00\x00", "UTF-32"), (b"\x00\x00\xfe\xff", "UTF-32"),
+         (b"\xff\xfe", "UTF-16"), (b"\xfe\xff", "UTF-16"))
+"""Byte-order marks of the text encodings other than UTF-8 a CSV is saved in (PowerShell 5's
+``>``, Excel's "Unicode Text"): (mark, encoding; iconv reads the mark)."""
+
+
+def check_csv_text(path: Path) -> None:
+    """Refuse, from the file's first bytes and its line lengths, what is no UTF-8 text CSV —
+    before a line of it is split or quoted (session 11 T11-8): UTF-16/32 text (its byte-order
+    mark, or a NUL beside every ASCII byte), with the conversion; a file of NUL bytes (what a
+    FAT card leaves of a file whose data were never written); a first line that holds NUL or
+    bytes that are not UTF-8 (binary); a line longer than :data:`LINE_LIMIT`."""
+    with open(path, "rb") as f:
+        head = f.read(_TEXT_HEAD)
+    conv = "iconv -f {enc} -t UTF-8 {name} > {stem}-utf8.csv"
+    for mark, enc in _BOMS:
+        if head.startswith(mark):
+            raise ImucalError(
+                f"{path}: {enc} text (it starts with {enc}'s byte-order mark "
+                f"{mark.hex(' ').upper()}), and imucal reads UTF-8 CSV: convert it first ("
+                + conv.format(enc=enc, name=path.name, stem=path.stem) + ")")
+    even, odd = head[0:4096:2], head[1:4096:2]
+    if len(head) >= 8 and head.strip(b"\x00"):
+        for zeros, text, iconv in ((odd, even, "UTF-16LE"), (even, odd, "UTF-16BE")):
+            if not zeros.strip(b"\x00") and text.isascii() and b"\x00" not in text:
+                raise ImucalError(
+                    f"{path}: UTF-16 text without a byte-order mark (a NUL byte beside every "
+                    "character), and imucal reads UTF-8 CSV: convert it first ("
+                    + conv.format(enc=iconv, name=path.name, stem=path.stem) + ")")
+    if not head.strip(b"\x00"):
+        size, begins = path.stat().st_size, _first_not_nul(path)
+        if begins is None:
+            raise ImucalError(
+                f"{path}: the file is all NUL bytes (0x00), {size:,} of them: a file whose "
+                "length was written but whose data never were (a logger's crash or power loss "
+                "on a FAT card leaves it so): nothing to read; copy it from the logger again, "
+                "or record again")
+        raise ImucalError(
+            f"{path}: the file starts with {begins:,} NUL bytes (0x00), its text from byte "
+            f"{begins:,} of {size:,}: a start never written (a logger's crash or power loss), "
+            f"or no CSV; if the rest is the CSV, strip them (tr -d '\\000' < {path.name} > "
+            f"{path.stem}-text.csv) and give that")
+    first = head.split(b"\n", 1)[0]
+    if b"\x00" in first:
+        at = first.index(b"\x00")
+        raise ImucalError(
+            f"{path}: line 1 holds a NUL byte (0x00 at byte {at}): a binary "
+            "file, or a copy damaged there, not a CSV of samples (header t,ax,ay,az,gx,gy,gz)")
+    if b"\n" in head or len(head) < _TEXT_HEAD:
+        try:
+            first.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ImucalError(
+                f"{path}: line 1 holds a byte that is not UTF-8 text (0x{first[exc.start]:02x} at "
+                f"byte {exc.start}): a binary file, or a copy damaged there, not a CSV of "
+                "samples (imucal reads UTF-8 CSV)") from None
+    _check_line_lengths(path)
+
+
+def _first_not_nul(path: Path) -> int | None:
+    """The offset of the file's first byte that is not NUL, None when there is none."""
+    pos = 0
+    with open(path, "rb") as f:
+        while block := f.read(16 << 20):
+            found = np.flatnonzero(np.frombuffer(block, np.uint8))
+            if found.size:
+                return pos + int(found[0])
+            pos += len(block)
+    return None
+
+
+def _check_line_lengths(path: Path) -> None:
+    """Refuse a line longer than :data:`LINE_LIMIT` (a pass over the file's newlines with
+    numpy, a block at a time: ≈ 0.1 s of CPU per 100 MB)."""
+    prev, pos, line = -1, 0, 1
+    with open(path, "rb") as f:
+        while block := f.read(16 << 20):
+            nl = np.flatnonzero(np.frombuffer(block, np.uint8) == 10) + pos
+            ends = np.concatenate(([prev], nl))
+            long = np.flatnonzero(np.diff(ends) - 1 > LINE_LIMIT)
+            if long.size:
+                _long_line(path, int(ends[long[0]]) + 1, line + int(long[0]))
+            if pos + len(block) - (int(ends[-1]) + 1) > LINE_LIMIT:
+                _long_line(path, int(ends[-1]) + 1, line + int(nl.size))
+            line += int(nl.size)
+            prev = int(ends[-1])
+            pos += len(block)
+
+
+def _long_line(path: Path, start: int, line: int) -> None:
+    with open(path, "rb") as f:
+        f.seek(start)
+        text = f.read(64).decode("utf-8", "replace")
+    raise ImucalError(
+        f"{path}: line {line} is longer than {LINE_LIMIT:,} bytes (it starts "
+        f"{quoted(text)}); no row of IMU samples is: a copy damaged there, or not a CSV of "
+        "samples; fix or remove that line")
 
 
 SEPARATORS = ((";", "semicolons"), ("\t", "tabs"))
@@ -568,9 +691,13 @@ def read_imu_csv(path: str | Path, units: CsvUnits | None = None) -> ImuData:
     path = Path(path)
     units = units or DEFAULT_CSV_UNITS
     units.check()
+    checked = path.is_file() and path.stat().st_size > 0
+    if checked:  # before the header is split (T11-8)
+        check_csv_text(path)
     frd = _frd_header(path)
     suffix = FRD_SUFFIX if frd else ""
-    df, cols, cut = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU", units)
+    df, cols, cut = _read_table(path, FRD_REQUIRED if frd else REQUIRED, "IMU", units,
+                                checked=checked)
     t = _numeric(df, cols, "t", path)
     t, stepped = _sample_instants(t, path, df)
     check_rate_changes(t, path)
