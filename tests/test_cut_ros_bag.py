@@ -104,3 +104,89 @@ def test_a_cut_imucal_session_is_still_a_session(tmp_path, flight_session):
         cut = tmp_path / f"cut_{src.name}"
         cut.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
         assert input_kind(cut) == "session"
+
+
+# ------------------------------------------------------------------ damaged bags (T11-11)
+def _rewrite(src: Path, out: Path, compression: str) -> list[int]:
+    """The bag's messages rewritten by the mcap library's Writer (which computes chunk CRCs;
+    256 KiB chunks, ``compression``); the offsets of its chunks."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    with open(src, "rb") as f, open(out, "wb") as o:
+        w = Writer(o, compression=CompressionType[compression], chunk_size=256 * 1024)
+        w.start(profile="ros2", library="test")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for s, c, m in make_reader(f).iter_messages():
+            if s.id not in schemas:
+                schemas[s.id] = w.register_schema(s.name, s.encoding, s.data)
+            if c.id not in channels:
+                channels[c.id] = w.register_channel(c.topic, c.message_encoding,
+                                                    schemas[s.id], c.metadata)
+            w.add_message(channels[c.id], m.log_time, m.data, m.publish_time, m.sequence)
+        w.finish()
+    return _chunk_starts(out)
+
+
+def _chunk_starts(path: Path) -> list[int]:
+    import struct
+
+    b = path.read_bytes()
+    pos, starts = 8, []
+    while pos + 9 <= len(b):
+        op, length = struct.unpack_from("<BQ", b, pos)
+        if op == 0x06:
+            starts.append(pos)
+        pos += 9 + length
+    return starts
+
+
+def _same_samples(got, whole) -> None:
+    """Every sample returned is the whole bag's at the same log time, with the same values."""
+    t_got = np.round(got.t * 1e9).astype(np.int64) + got.log_info["t0_log_ns"]
+    t_all = np.round(whole.t * 1e9).astype(np.int64) + whole.log_info["t0_log_ns"]
+    k = np.minimum(np.searchsorted(t_all, t_got), t_all.size - 1)
+    same = (t_all[k] == t_got) & (whole.accel[k] == got.accel).all(1) & \
+        (whole.gyro[k] == got.gyro).all(1)
+    assert same.all(), np.flatnonzero(~same)[:3]
+
+
+@pytest.mark.parametrize("compression", ["NONE", "LZ4", "ZSTD"])
+@pytest.mark.parametrize("chunk", [0, 3])
+def test_a_chunk_failing_its_crc_costs_its_own_messages(tmp_path, whole, compression, chunk):
+    """One flipped bit in a chunk: was 'the bag cannot be read (ReaderError: Chunk checksum
+    mismatch.)' (LZ4: 'LZ4F_decompress failed'), the whole bag refused; the first chunk holds
+    the channel's declaration, which the summary has too."""
+    from imucal.io.load import load_imu
+
+    crc = tmp_path / "crc.mcap"
+    starts = _rewrite(whole, crc, compression)
+    b = bytearray(crc.read_bytes())
+    b[starts[chunk] + 2000] ^= 4
+    flipped = tmp_path / "flip.mcap"
+    flipped.write_bytes(bytes(b))
+    full, got = load_imu(whole), load_imu(flipped)
+    assert 0.6 * N < got.n < N  # a 256 KiB chunk of the 2.2 MB: ≈ 1/8 of the messages
+    _same_samples(got, full)
+    said = [w for w in got.log_info["warnings"] if "failed its CRC or did not decompress" in w]
+    assert said and f"(the first at byte {starts[chunk]:,})" in said[0], got.log_info["warnings"]
+
+
+def test_a_zeroed_block_in_a_chunk_without_crc_is_read_past_and_said(tmp_path, whole):
+    """rosbags writes no chunk CRC: 4 KiB of zeros in a chunk lost the rest of the chunk's
+    messages as a logger gap, without a word, and returned the message they began in as
+    accel (0, 0, 0) (T11-11 b); now the walk reads on after the damage, drops that message
+    and says so."""
+    from imucal.io.load import load_imu
+
+    start = _chunk_starts(whole)[1]
+    b = bytearray(whole.read_bytes())
+    b[start + 100_000:start + 100_000 + 4096] = bytes(4096)
+    zeroed = tmp_path / "zeroed.mcap"
+    zeroed.write_bytes(bytes(b))
+    full, got = load_imu(whole), load_imu(zeroed)
+    _same_samples(got, full)
+    assert N - got.n <= 4096 // 300 + 2, got.n  # the messages in the zeroed bytes, and one
+    said = [w for w in got.log_info["warnings"] if "records that stop parsing" in w]
+    assert said and f"in the chunk at byte {start:,}" in said[0], got.log_info["warnings"]

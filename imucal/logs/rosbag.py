@@ -124,6 +124,17 @@ def mcap_imu_topics(path: Path) -> dict[str, str] | None:
     library and parsing every summary record cost ≈ 25 ms of each command on a session
     (issue 19 item 3). :func:`mcap_imu_topics_reference` is the library's, kept for the test
     that they agree (tests/test_logs.py, damaged footers and summaries too)."""
+    found = _summary_records(path)
+    if found is None:
+        return None
+    schemas, channels = found
+    return {topic: schemas.get(sid, "") for topic, sid, _enc in channels.values()}
+
+
+def _summary_records(path: Path) -> tuple[dict[int, str], dict[int, tuple[str, int, str]]
+                                          ] | None:
+    """(schema id → name, channel id → (topic, schema id, message encoding)) of an MCAP
+    file's summary (:func:`mcap_imu_topics`), None when it has none that can be read."""
     import struct
 
     from imucal.session import records as mr
@@ -141,7 +152,7 @@ def mcap_imu_topics(path: Path) -> dict[str, str] | None:
             f.seek(start)
             data = f.read()
         schemas: dict[int, str] = {}
-        channels: dict[int, tuple[str, int]] = {}
+        channels: dict[int, tuple[str, int, str]] = {}
         pos = 0
         while True:
             op, length = struct.unpack_from("<BQ", data, pos)
@@ -149,15 +160,16 @@ def mcap_imu_topics(path: Path) -> dict[str, str] | None:
                 return None
             cur = mr.Cursor(data, pos + 9)
             if op == mr.OP_FOOTER:
-                return {topic: schemas.get(sid, "") for topic, sid in channels.values()}
+                return schemas, channels
             if op == mr.OP_SCHEMA:
                 sid, name = cur.u16(), cur.str()
                 cur.str(), cur.bytes32()
                 schemas[sid] = name
             elif op == mr.OP_CHANNEL:
                 cid, sid, topic = cur.u16(), cur.u16(), cur.str()
-                cur.str(), cur.string_map()
-                channels[cid] = (topic, sid)
+                enc = cur.str()
+                cur.string_map()
+                channels[cid] = (topic, sid, enc)
             pos = max(pos + 9 + length, cur.pos)
             if pos + 9 > len(data):
                 return None
@@ -251,8 +263,19 @@ class McapStream:
         """The byte after the last complete record read."""
         self.ended = False
         """Whether the walk reached the data section's end (DataEnd, Footer): not cut short."""
-        self.bad_chunks = 0
-        """Complete chunks whose records failed their CRC or did not decompress: skipped."""
+        self.bad_chunks: list[int] = []
+        """The offsets of complete chunks that failed their CRC or did not decompress: their
+        messages skipped."""
+        self.broken_chunks: list[int] = []
+        """The offsets of chunks whose records stop parsing before their end (damage in a chunk
+        without a CRC): the rest of each skipped, and the message before the damage dropped."""
+        self.dropped = 0
+        """Messages dropped as the one the damage may begin in (:attr:`broken_chunks`)."""
+
+        self.sizes: dict[int, int] = {}
+        """The record length of each channel's first message (an Imu message's is fixed)."""
+        self.last: tuple[int, int] | None = None
+        """(channel, end in its records) of the last message the walk took."""
 
     def topics(self) -> dict[str, str]:
         return {topic: self.schemas.get(sid, "") for topic, sid, _enc in self.channels.values()}
@@ -261,19 +284,27 @@ class McapStream:
         return sum(len(m[0]) for m in self.messages.values())
 
 
-def _walk_records(data, stream: McapStream, first_message: bool) -> tuple[int, bool]:
+def _walk_records(data, stream: McapStream, first_message: bool, chunk: bool = False,
+                  start: int = 0) -> tuple[int, bool]:
     """Schema, Channel and Message records of ``data`` (a chunk's records, or the file from
     byte 8) into ``stream``: (the end of the last complete record, whether to stop: a message
-    seen when ``first_message``, or the data section's end)."""
+    seen when ``first_message``, or the data section's end). In a ``chunk`` only those three
+    kinds may stand, a message's channel declared before it: any other record is damage, where
+    the walk stops."""
     import struct
 
     from imucal.session import records as mr
 
-    pos = 0
+    pos = start
     while pos + 9 <= len(data):
         op, length = struct.unpack_from("<BQ", data, pos)
         body = pos + 9
         if length > _RECORD_LIMIT or body + length > len(data):
+            break
+        if chunk and (op not in (mr.OP_SCHEMA, mr.OP_CHANNEL, mr.OP_MESSAGE) or
+                      op == mr.OP_MESSAGE and (length < 22 or
+                                               data[body] | data[body + 1] << 8
+                                               not in stream.channels)):
             break
         cur = mr.Cursor(data, body)
         if op == mr.OP_SCHEMA:
@@ -285,16 +316,43 @@ def _walk_records(data, stream: McapStream, first_message: bool) -> tuple[int, b
         elif op == mr.OP_MESSAGE:
             cid, _seq, log_ns = cur.u16(), cur.u32(), cur.u64()
             cur.u64()  # publish time
-            if cid in stream.channels:
+            if cid in stream.channels and \
+                    stream.schemas.get(stream.channels[cid][1]) == IMU_TYPE:  # Imu's only
                 raws, times = stream.messages.setdefault(cid, ([], []))
                 raws.append(bytes(data[cur.pos:body + length]))
                 times.append(log_ns)
+                stream.last = (cid, pos + 9 + length)
+                stream.sizes.setdefault(cid, length)
             if first_message:
                 return body + length, True
         elif op in (mr.OP_DATA_END, mr.OP_FOOTER):
             return body + length, True
         pos = body + length
     return pos, False
+
+
+def _resync(data, pos: int, stream: McapStream) -> int | None:
+    """Where a chunk's records resume after damage at ``pos``: the first Message record after
+    it of a declared channel, of that channel's message length, that the next record chains on
+    from (a record of a chunk's kinds that fits, or the chunk's end); None when there is none."""
+    import struct
+
+    candidates = np.flatnonzero(np.frombuffer(data, np.uint8)[pos + 1:] == 0x05) + pos + 1
+    for p in candidates.tolist():
+        if p + 11 > len(data):
+            return None
+        length = struct.unpack_from("<Q", data, p + 1)[0]
+        cid = data[p + 9] | data[p + 10] << 8
+        if cid not in stream.channels or stream.sizes.get(cid, length) != length or \
+                length < 22 or p + 9 + length > len(data):
+            continue
+        q = p + 9 + length
+        if q == len(data):
+            return p
+        if q + 9 <= len(data) and data[q] in (0x03, 0x04, 0x05) and \
+                q + 9 + struct.unpack_from("<Q", data, q + 1)[0] <= len(data):
+            return p
+    return None
 
 
 def mcap_stream(path: Path, first_message: bool = False) -> McapStream:
@@ -306,6 +364,10 @@ def mcap_stream(path: Path, first_message: bool = False) -> McapStream:
     from imucal.session import records as mr
 
     stream = McapStream()
+    if not first_message and (summary := _summary_records(path)) is not None:
+        # the summary's schemas and channels: the messages of a chunk read even when the one
+        # that declared their channel (the first, as the mcap library writes) is damaged
+        stream.schemas, stream.channels = summary
     with open(path, "rb") as f:
         data = f.read(8)
         pos = 8
@@ -340,15 +402,32 @@ def mcap_stream(path: Path, first_message: bool = False) -> McapStream:
                     records = mr.decompress(records, compression, size)
                     if len(records) != size or crc and zlib.crc32(records) != crc:
                         raise ValueError("chunk CRC")
-            except (ValueError, struct.error, ImportError):
+            except (ValueError, struct.error, ImportError, RuntimeError):  # lz4: RuntimeError
                 if cut:
                     break
-                stream.bad_chunks += 1
+                stream.bad_chunks.append(pos)
                 pos += 9 + length
                 continue
-            end, stop = _walk_records(records, stream, first_message)
+            at, damaged = 0, False
+            while True:
+                stream.last = None
+                end, stop = _walk_records(records, stream, first_message, True, at)
+                if cut or stop or end >= len(records):
+                    break
+                damaged = True  # inside the chunk (no CRC to tell): read on past it
+                if stream.last is not None and stream.last[1] == end:  # it may begin in it
+                    raws, times = stream.messages[stream.last[0]]
+                    raws.pop()
+                    times.pop()
+                    stream.dropped += 1
+                resumed = _resync(records, end, stream)
+                if resumed is None:
+                    break
+                at = resumed
             if cut:
                 break
+            if damaged:
+                stream.broken_chunks.append(pos)
             stream.end = pos = pos + 9 + length
             if stop:
                 break
@@ -416,9 +495,13 @@ class _StreamDecoder:
         return self._store.deserialize_cdr(raw, msgtype)
 
 
-def _read_without_summary(path: Path, bag: Path, sel: SourceSelection) -> LogImu:
-    """A ROS 2 MCAP bag that has no summary (cut short: the recorder killed): its Imu messages
-    up to the last complete one, with a warning (docs/flight-logs.md, "Damaged logs")."""
+def _read_mcap(path: Path, bag: Path, sel: SourceSelection, summary: bool) -> LogImu:
+    """A ROS 2 bag's MCAP file walked record by record (:func:`mcap_stream`): one without its
+    summary (cut short: the recorder killed), which rosbags does not open, and any other, so
+    that a damaged chunk costs its own messages, named in a warning, not the whole bag (rosbags
+    refuses a bag at a chunk that fails its CRC, and reads a chunk damaged where there is no
+    CRC to tell as far as it parses, without a word; T11-1, T11-11). Its Imu messages up to
+    the last complete one (docs/flight-logs.md, "Damaged logs")."""
     name = str(path)
     stream = mcap_stream(bag)
     imu = sorted((topic, cid) for cid, (topic, sid, enc) in stream.channels.items()
@@ -427,15 +510,32 @@ def _read_without_summary(path: Path, bag: Path, sel: SourceSelection) -> LogImu
     notes: list[str] = []
     size = bag.stat().st_size
     read = sum(len(stream.messages.get(cid, ((), ()))[0]) for _t, cid in imu)
-    warns = [f"the bag's MCAP file has no summary at its end (the recording did not end "
-             f"cleanly: cut short at byte {size:,}): read the {read:,} complete Imu message"
-             f"{'s' * (read != 1)} before the cut"
-             + (f"; {stream.bad_chunks} damaged chunk(s) skipped" if stream.bad_chunks else "")]
-    if stream.ended:  # the data section ends whole: the summary alone is damaged or missing
-        warns[0] = (f"the bag's MCAP file has no readable summary (damaged, or never written):"
-                    f" read its {read:,} Imu messages from the data section"
-                    + (f"; {stream.bad_chunks} damaged chunk(s) skipped"
-                       if stream.bad_chunks else ""))
+    warns = []
+    if not summary and not stream.ended:
+        warns.append(f"the bag's MCAP file has no summary at its end (the recording did not end "
+                     f"cleanly: cut short at byte {size:,}): read the {read:,} complete Imu "
+                     f"message{'s' * (read != 1)} before the cut")
+    elif not summary:  # the data section ends whole: the summary alone is damaged or missing
+        warns.append(f"the bag's MCAP file has no readable summary (damaged, or never "
+                     f"written): read its {read:,} Imu messages from the data section")
+    elif not stream.ended:  # a summary, and yet the walk did not reach the data's end
+        warns.append(f"the bag's MCAP file is damaged at byte {stream.end:,} of {size:,} (its "
+                     f"records stop parsing there): read the {read:,} Imu messages before it; "
+                     "the rest is lost to the damage (counted as gaps)")
+    if stream.bad_chunks:
+        k = len(stream.bad_chunks)
+        warns.append(f"{k} chunk{'s' * (k != 1)} of the bag failed {'their' if k > 1 else 'its'}"
+                     f" CRC or did not decompress (the first at byte {stream.bad_chunks[0]:,}): "
+                     f"{'their' if k > 1 else 'its'} messages skipped (counted as gaps), the "
+                     "other chunks read")
+    if stream.broken_chunks:
+        k = len(stream.broken_chunks)
+        warns.append(f"{k} chunk{'s' * (k != 1)} of the bag {'are' if k > 1 else 'is'} damaged"
+                     f" (records that stop parsing, the first in the chunk at byte "
+                     f"{stream.broken_chunks[0]:,}; no CRC to tell): the messages in the damaged "
+                     f"bytes skipped (read on after them), and {stream.dropped} message"
+                     f"{'s' * (stream.dropped != 1)} the damage may begin in dropped (counted "
+                     "as gaps)")
     sources, streams = [], {}
     by_topic: dict[str, list[int]] = {}
     for topic, cid in imu:
@@ -457,18 +557,36 @@ def _read_without_summary(path: Path, bag: Path, sel: SourceSelection) -> LogImu
         streams[id(src)] = streamed
     if not streams:
         held = f"channels {', '.join(topics)}" if topics else "no channel before the cut"
+        if summary and stream.ended and not (stream.bad_chunks or stream.broken_chunks):
+            return _read_bag(path, bag, sel)  # no Imu topic: rosbags' words for what it holds
         raise ImucalError(
             f"{name}: the ROS 2 MCAP bag is cut short at byte {size:,} (no summary: the "
             f"recording did not end cleanly) and holds no complete sensor_msgs/msg/Imu "
-            f"message before it ({held}): copy the bag again (whole), or record again")
+            f"message before it ({held}): copy the bag again (whole), or record again"
+            if not summary else
+            f"{name}: the ROS 2 MCAP bag is damaged and holds no readable sensor_msgs/msg/Imu "
+            f"message ({held}; {' '.join(warns)}): use an undamaged copy of the bag")
     return _log_imu(name, sel, topics, sources, streams, notes, warns, bag_format(bag))
+
+
+def _single_mcap(bag: Path) -> Path | None:
+    """The MCAP file of a bag that is one: the file itself, or a bag folder's only storage
+    file when that is an MCAP (a split bag, several files, is left to rosbags)."""
+    if storage_kind(bag) == "mcap":
+        return bag
+    if bag.is_dir():
+        files = [p for p in bag.iterdir() if p.suffix.lower() in (".mcap", ".db3")]
+        if len(files) == 1 and storage_kind(files[0]) == "mcap":
+            return files[0]
+    return None
 
 
 def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     """The selected sensor_msgs/msg/Imu topic of a ROS 2 (or ROS 1) bag."""
     bag = bag_path(path)
-    if storage_kind(bag) == "mcap" and mcap_imu_topics(bag) is None:
-        log = _read_without_summary(path, bag, sel)  # rosbags opens none (T11-1)
+    single = _single_mcap(bag)
+    if single is not None:  # walked record by record: its damage named (T11-1, T11-11)
+        log = _read_mcap(path, single, sel, summary=mcap_imu_topics(single) is not None)
     else:
         log = _read_bag(path, bag, sel)
     if path.is_dir() and bag != path:
