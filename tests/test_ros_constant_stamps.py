@@ -59,3 +59,23 @@ def test_stamps_that_advance_are_kept(tmp_path):
     d = read_log(bag)
     assert d.n == 2000 and np.allclose(d.t, np.arange(2000) * 0.004, atol=1e-9)
     assert not any("every message" in n for n in d.notes)
+
+
+@pytest.mark.parametrize("zeros", [range(1000), [100], range(0, 2000, 7)])
+def test_a_zero_stamp_on_some_messages_takes_their_log_time(tmp_path, zeros):
+    """A driver that stamps 0 until its clock syncs (or now and then): those messages have no
+    stamp, and the log time is theirs (session 11 T11-7). Before, half of a bag whose first half
+    was stamped 0 was dropped as "corrupt time stamps" (its first 60 s gone from every
+    analysis); one zero stamp was sorted to the front, then dropped."""
+    from imucal.logs import read_log
+
+    zero = set(zeros)
+    bag = _bag(tmp_path / "roszero", lambda k: 0 if k in zero else LOG0_NS + k * 5_000_000)
+    d = read_log(bag)
+    assert d.n == 2000 and not d.log_info["warnings"]
+    assert np.allclose(d.t, np.arange(2000) * 0.005, atol=1e-9)
+    assert np.allclose(d.gyro[:, 0], 0.01 * np.arange(2000))  # each sample at its own time
+    first = min(zero) + 1
+    assert (f"/imu/data: header.stamp is 0 on {len(zero):,} of 2,000 messages (the first: "
+            f"message {first:,}), a message without a stamp: the bag's log time used for "
+            f"{'them' if len(zero) > 1 else 'it'}") in d.notes

@@ -645,9 +645,16 @@ def _source_of(topic: str, inst: int, d: _ImuMessages, log_ns: list[int], notes:
     stamp in ns): ``header.stamp``, or the bag's log times where the stamps are all zero or
     all the same (a note says so)."""
     stamp = d["stamp"]
-    if stamp.size and (stamp == 0).all():
+    zero = stamp == 0
+    if stamp.size and zero.all():
         stamp = np.array(log_ns, np.int64)
         notes.append(f"{topic}: header stamps are zero; using the bag's log times")
+    elif zero.any():  # a driver that stamps 0 until its clock syncs: no stamp (T11-7)
+        k, first = int(zero.sum()), int(np.flatnonzero(zero)[0])
+        stamp = np.where(zero, np.array(log_ns, np.int64), stamp)
+        notes.append(f"{topic}: header.stamp is 0 on {k:,} of {stamp.size:,} messages (the "
+                     f"first: message {first + 1:,}), a message without a stamp: the bag's log "
+                     f"time used for {'them' if k > 1 else 'it'}")
     elif stamp.size > 1 and (stamp == stamp[0]).all():
         # a driver that fills the header once: no more time than a zero stamp
         notes.append(f"{topic}: header.stamp is {int(stamp[0]) // 1_000_000_000}."
