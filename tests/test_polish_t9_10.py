@@ -55,3 +55,21 @@ def test_an_option_of_the_wrong_kind_is_refused_naming_it(call, kw, needle):
 def test_a_right_option_still_acts():
     r = imucal.calibrate(MULTI, latitude_deg=50.45)
     assert abs(r.gravity - 9.8109) < 1e-3  # normal gravity at 50.45° (the option applied)
+
+
+def test_replay_of_a_csv_says_it_cannot_be_replayed(tmp_path, monkeypatch):
+    """Session 11 T11-4: a CSV was sent to `imucal import still.csv -o still.mcap`, which
+    import refuses (it takes flight logs and bags), and whose -o could name the session the
+    CSV was exported from; the advice for a log never names a file that is there."""
+    monkeypatch.chdir(tmp_path)
+    csv = tmp_path / "still.csv"
+    run_here("export", STATIC, "-o", csv)
+    proc = run_here("replay", csv, "--live", "--no-wait", check=False)
+    assert_one_line_error(proc, "still.csv is not a session .mcap",
+                          "a CSV or another file cannot be made into one")
+    assert "imucal import" not in proc.stderr
+    if (SHARED_DATA / "flight_logs" / "test.BIN").is_file():
+        (tmp_path / "test.mcap").write_bytes(b"")  # a file of that name is already here
+        proc = run_here("replay", SHARED_DATA / "flight_logs" / "test.BIN", "--live",
+                        check=False)
+        assert_one_line_error(proc, "-o test-session.mcap`")

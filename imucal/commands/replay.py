@@ -38,11 +38,23 @@ def replay_cmd(
                           "(then connect Foxglove to the printed URL)")
     if not session.exists():
         raise ImucalError(f"{session} does not exist")
-    if not is_session_file(session):
+    from imucal.logs import log_kind
+    from imucal.logs.rosbag import mcap_library
+
+    kind = log_kind(session)
+    if kind is not None and not (is_session_file(session) and
+                                 mcap_library(session).startswith("imucal")):
+        out = Path(session.with_suffix(".mcap").name)  # written where the command runs
+        if out.exists() or out.name == session.name:  # never a file already there
+            out = Path(f"{session.stem}-session.mcap")
         raise ImucalError(f"{session} is not a session .mcap; replay reads sessions only: "
-                          f"write one with `imucal import {session} -o "
-                          f"{session.with_suffix('.mcap').name}` (a flight log or bag), then "
-                          "replay that")
+                          f"write one with `imucal import {session} -o {out.name}` (a flight "
+                          "log or bag), then replay that")
+    if not is_session_file(session):  # a CSV: import takes flight logs and bags only (T11-4)
+        raise ImucalError(f"{session} is not a session .mcap: replay streams imucal sessions "
+                          "(from capture, simulate, or import of a flight log or bag), and a "
+                          "CSV or another file cannot be made into one; look at a CSV with the "
+                          "analysis commands (info, fuse, drift, report) instead")
     if not speed > 0:
         raise ImucalError(f"--speed must be a positive number (× real time), not {speed}")
     s = read_session(session)
