@@ -51,7 +51,27 @@ def bag_path(path: Path) -> Path:
     if storage_kind(path) == "sqlite" and path.suffix.lower() == ".db3" and \
             (path.parent / "metadata.yaml").exists():
         return path.parent
-    return path
+    lone = lone_storage(path)
+    return lone if lone is not None else path
+
+
+def lone_storage(path: Path) -> Path | None:
+    """The one .mcap or .db3 bag file of a bag folder that has no metadata.yaml (rosbag2
+    writes it when the recording closes: a ``ros2 bag record`` killed leaves the folder
+    without it; T11-1), None for anything else."""
+    if not path.is_dir() or (path / "metadata.yaml").exists():
+        return None
+    files = [p for p in path.iterdir() if p.suffix.lower() in (".mcap", ".db3") and p.is_file()]
+    if len(files) != 1 or storage_kind(files[0]) not in ("mcap", "sqlite"):
+        return None
+    if storage_kind(files[0]) == "mcap":
+        from imucal.session import schema as ss
+
+        topics = mcap_imu_topics(files[0]) or mcap_stream_topics(files[0]) or {}
+        if IMU_TYPE not in topics.values() or ss.SAMPLE_TOPIC in topics or \
+                ss.SAMPLE_BLOCK_TOPIC in topics:
+            return None
+    return files[0]
 
 
 @contextmanager
@@ -81,7 +101,10 @@ def openable(path: Path) -> Iterator[Path]:
 
 
 def is_bag_dir(path: Path) -> bool:
-    return path.is_dir() and (path / "metadata.yaml").exists()
+    """A bag folder: its metadata.yaml, or (a recording killed before it was written) one bag
+    file (:func:`lone_storage`)."""
+    return path.is_dir() and ((path / "metadata.yaml").exists() or
+                              lone_storage(path) is not None)
 
 
 _TAIL = 1 + 8 + 20 + 8
@@ -101,6 +124,17 @@ def mcap_imu_topics(path: Path) -> dict[str, str] | None:
     library and parsing every summary record cost ≈ 25 ms of each command on a session
     (issue 19 item 3). :func:`mcap_imu_topics_reference` is the library's, kept for the test
     that they agree (tests/test_logs.py, damaged footers and summaries too)."""
+    found = _summary_records(path)
+    if found is None:
+        return None
+    schemas, channels = found
+    return {topic: schemas.get(sid, "") for topic, sid, _enc in channels.values()}
+
+
+def _summary_records(path: Path) -> tuple[dict[int, str], dict[int, tuple[str, int, str]]
+                                          ] | None:
+    """(schema id → name, channel id → (topic, schema id, message encoding)) of an MCAP
+    file's summary (:func:`mcap_imu_topics`), None when it has none that can be read."""
     import struct
 
     from imucal.session import records as mr
@@ -118,7 +152,7 @@ def mcap_imu_topics(path: Path) -> dict[str, str] | None:
             f.seek(start)
             data = f.read()
         schemas: dict[int, str] = {}
-        channels: dict[int, tuple[str, int]] = {}
+        channels: dict[int, tuple[str, int, str]] = {}
         pos = 0
         while True:
             op, length = struct.unpack_from("<BQ", data, pos)
@@ -126,15 +160,16 @@ def mcap_imu_topics(path: Path) -> dict[str, str] | None:
                 return None
             cur = mr.Cursor(data, pos + 9)
             if op == mr.OP_FOOTER:
-                return {topic: schemas.get(sid, "") for topic, sid in channels.values()}
+                return schemas, channels
             if op == mr.OP_SCHEMA:
                 sid, name = cur.u16(), cur.str()
                 cur.str(), cur.bytes32()
                 schemas[sid] = name
             elif op == mr.OP_CHANNEL:
                 cid, sid, topic = cur.u16(), cur.u16(), cur.str()
-                cur.str(), cur.string_map()
-                channels[cid] = (topic, sid)
+                enc = cur.str()
+                cur.string_map()
+                channels[cid] = (topic, sid, enc)
             pos = max(pos + 9 + length, cur.pos)
             if pos + 9 > len(data):
                 return None
@@ -212,13 +247,360 @@ def _decode(reader, con, raws: list[bytes], log_ns: np.ndarray) -> _ImuMessages:
             "accel": arr[:, 9:12], "frame": frame}
 
 
+class McapStream:
+    """What an MCAP file without its summary (a recording cut short: a ``ros2 bag record``
+    killed by a crash or power loss) holds, walked record by record from its start: its
+    schemas, channels and messages up to the last complete one — the complete chunks, and the
+    complete records of a chunk cut short (its start, decompressed as far as it goes)."""
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, str] = {}
+        self.channels: dict[int, tuple[str, int, str]] = {}
+        """channel id → (topic, schema id, message encoding)."""
+        self.messages: dict[int, tuple[list[bytes], list[int]]] = {}
+        """channel id → (message bodies, log times in ns)."""
+        self.end = 8
+        """The byte after the last complete record read."""
+        self.ended = False
+        """Whether the walk reached the data section's end (DataEnd, Footer): not cut short."""
+        self.bad_chunks: list[int] = []
+        """The offsets of complete chunks that failed their CRC or did not decompress: their
+        messages skipped."""
+        self.broken_chunks: list[int] = []
+        """The offsets of chunks whose records stop parsing before their end (damage in a chunk
+        without a CRC): the rest of each skipped, and the message before the damage dropped."""
+        self.dropped = 0
+        """Messages dropped as the one the damage may begin in (:attr:`broken_chunks`)."""
+
+        self.sizes: dict[int, int] = {}
+        """The record length of each channel's first message (an Imu message's is fixed)."""
+        self.last: tuple[int, int] | None = None
+        """(channel, end in its records) of the last message the walk took."""
+
+    def topics(self) -> dict[str, str]:
+        return {topic: self.schemas.get(sid, "") for topic, sid, _enc in self.channels.values()}
+
+    def count(self) -> int:
+        return sum(len(m[0]) for m in self.messages.values())
+
+
+def _walk_records(data, stream: McapStream, first_message: bool, chunk: bool = False,
+                  start: int = 0) -> tuple[int, bool]:
+    """Schema, Channel and Message records of ``data`` (a chunk's records, or the file from
+    byte 8) into ``stream``: (the end of the last complete record, whether to stop: a message
+    seen when ``first_message``, or the data section's end). In a ``chunk`` only those three
+    kinds may stand, a message's channel declared before it: any other record is damage, where
+    the walk stops."""
+    import struct
+
+    from imucal.session import records as mr
+
+    pos = start
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from("<BQ", data, pos)
+        body = pos + 9
+        if length > _RECORD_LIMIT or body + length > len(data):
+            break
+        if chunk and (op not in (mr.OP_SCHEMA, mr.OP_CHANNEL, mr.OP_MESSAGE) or
+                      op == mr.OP_MESSAGE and (length < 22 or
+                                               data[body] | data[body + 1] << 8
+                                               not in stream.channels)):
+            break
+        cur = mr.Cursor(data, body)
+        if op == mr.OP_SCHEMA:
+            sid, sname = cur.u16(), cur.str()
+            stream.schemas[sid] = sname
+        elif op == mr.OP_CHANNEL:
+            cid, sid, topic, enc = cur.u16(), cur.u16(), cur.str(), cur.str()
+            stream.channels[cid] = (topic, sid, enc)
+        elif op == mr.OP_MESSAGE:
+            cid, _seq, log_ns = cur.u16(), cur.u32(), cur.u64()
+            cur.u64()  # publish time
+            if cid in stream.channels and \
+                    stream.schemas.get(stream.channels[cid][1]) == IMU_TYPE:  # Imu's only
+                raws, times = stream.messages.setdefault(cid, ([], []))
+                raws.append(bytes(data[cur.pos:body + length]))
+                times.append(log_ns)
+                stream.last = (cid, pos + 9 + length)
+                stream.sizes.setdefault(cid, length)
+            if first_message:
+                return body + length, True
+        elif op in (mr.OP_DATA_END, mr.OP_FOOTER):
+            return body + length, True
+        pos = body + length
+    return pos, False
+
+
+def _resync(data, pos: int, stream: McapStream) -> int | None:
+    """Where a chunk's records resume after damage at ``pos``: the first Message record after
+    it of a declared channel, of that channel's message length, that the next record chains on
+    from (a record of a chunk's kinds that fits, or the chunk's end); None when there is none."""
+    import struct
+
+    candidates = np.flatnonzero(np.frombuffer(data, np.uint8)[pos + 1:] == 0x05) + pos + 1
+    for p in candidates.tolist():
+        if p + 11 > len(data):
+            return None
+        length = struct.unpack_from("<Q", data, p + 1)[0]
+        cid = data[p + 9] | data[p + 10] << 8
+        if cid not in stream.channels or stream.sizes.get(cid, length) != length or \
+                length < 22 or p + 9 + length > len(data):
+            continue
+        q = p + 9 + length
+        if q == len(data):
+            return p
+        if q + 9 <= len(data) and data[q] in (0x03, 0x04, 0x05) and \
+                q + 9 + struct.unpack_from("<Q", data, q + 1)[0] <= len(data):
+            return p
+    return None
+
+
+def mcap_stream(path: Path, first_message: bool = False) -> McapStream:
+    """:class:`McapStream` of an MCAP file (``first_message``: only as far as the first
+    message, what tells a ROS bag from an imucal session by its channels)."""
+    import struct
+    import zlib
+
+    from imucal.session import records as mr
+
+    stream = McapStream()
+    if not first_message and (summary := _summary_records(path)) is not None:
+        # the summary's schemas and channels: the messages of a chunk read even when the one
+        # that declared their channel (the first, as the mcap library writes) is damaged
+        stream.schemas, stream.channels = summary
+    with open(path, "rb") as f:
+        data = f.read(8)
+        pos = 8
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                break
+            op, length = struct.unpack("<BQ", head)
+            if length > _RECORD_LIMIT:
+                break
+            if op != mr.OP_CHUNK:
+                data = head + f.read(length)
+                end, stop = _walk_records(data, stream, first_message)
+                if end < len(data):  # cut inside this record
+                    break
+                stream.end = pos = pos + len(data)
+                if stop:
+                    stream.ended = op in (mr.OP_DATA_END, mr.OP_FOOTER)
+                    break
+                continue
+            body = f.read(length)
+            cut = len(body) < length
+            try:
+                cur = mr.Cursor(body, 0)
+                cur.u64(), cur.u64()  # message start and end times
+                size, crc, compression = cur.u64(), cur.u32(), cur.str()
+                n = cur.u64()
+                records = body[cur.pos:cur.pos + n]
+                if cut:
+                    records = _partial(records, compression)
+                else:
+                    records = mr.decompress(records, compression, size)
+                    if len(records) != size or crc and zlib.crc32(records) != crc:
+                        raise ValueError("chunk CRC")
+            except (ValueError, struct.error, ImportError, RuntimeError):  # lz4: RuntimeError
+                if cut:
+                    break
+                stream.bad_chunks.append(pos)
+                pos += 9 + length
+                continue
+            at, damaged = 0, False
+            while True:
+                stream.last = None
+                end, stop = _walk_records(records, stream, first_message, True, at)
+                if cut or stop or end >= len(records):
+                    break
+                damaged = True  # inside the chunk (no CRC to tell): read on past it
+                if stream.last is not None and stream.last[1] == end:  # it may begin in it
+                    raws, times = stream.messages[stream.last[0]]
+                    raws.pop()
+                    times.pop()
+                    stream.dropped += 1
+                resumed = _resync(records, end, stream)
+                if resumed is None:
+                    break
+                at = resumed
+            if cut:
+                break
+            if damaged:
+                stream.broken_chunks.append(pos)
+            stream.end = pos = pos + 9 + length
+            if stop:
+                break
+    return stream
+
+
+def _partial(data: bytes, compression: str) -> bytes:
+    """The start of a chunk's records from its first bytes (a chunk cut short), decompressed
+    as far as they go."""
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompressobj().decompress(data)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.LZ4FrameDecompressor().decompress(data)
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def mcap_library(path: Path) -> str:
+    """The writer an MCAP file's Header record names (``imucal 0.x; …``, ``rosbags-0.11.9``),
+    "" when it cannot be read."""
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8 + 9 + 1024)
+        op, length = struct.unpack_from("<BQ", head, 8)
+        if op != 0x01:
+            return ""
+        n = struct.unpack_from("<I", head, 17)[0]
+        m = struct.unpack_from("<I", head, 21 + n)[0]
+        return head[25 + n:25 + n + m].decode("utf-8", "replace")
+    except (OSError, struct.error):
+        return ""
+
+
+def mcap_stream_topics(path: Path) -> dict[str, str] | None:
+    """topic → schema name of the channels an MCAP file without a summary declares before its
+    first message (None: none can be read)."""
+    try:
+        topics = mcap_stream(path, first_message=True).topics()
+    except (OSError, ValueError):
+        return None
+    return topics or None
+
+
+class _StreamDecoder:
+    """What :func:`_decode` asks of rosbags' reader and connection, for the messages of an MCAP
+    without its summary (rosbags opens none): CDR, deserialised by the ROS 2 typestore."""
+
+    def __init__(self, msgtype: str) -> None:
+        from types import SimpleNamespace
+
+        from rosbags.typesys import Stores, get_typestore
+
+        self._store = get_typestore(Stores.ROS2_HUMBLE)
+        self.msgtype = msgtype
+        self.ext = SimpleNamespace(serialization_format="cdr")
+
+    def deserialize(self, raw: bytes, msgtype: str):
+        return self._store.deserialize_cdr(raw, msgtype)
+
+
+def _read_mcap(path: Path, bag: Path, sel: SourceSelection, summary: bool) -> LogImu:
+    """A ROS 2 bag's MCAP file walked record by record (:func:`mcap_stream`): one without its
+    summary (cut short: the recorder killed), which rosbags does not open, and any other, so
+    that a damaged chunk costs its own messages, named in a warning, not the whole bag (rosbags
+    refuses a bag at a chunk that fails its CRC, and reads a chunk damaged where there is no
+    CRC to tell as far as it parses, without a word; T11-1, T11-11). Its Imu messages up to
+    the last complete one (docs/flight-logs.md, "Damaged logs")."""
+    name = str(path)
+    stream = mcap_stream(bag)
+    imu = sorted((topic, cid) for cid, (topic, sid, enc) in stream.channels.items()
+                 if stream.schemas.get(sid) == IMU_TYPE and enc == "cdr")
+    topics = sorted({topic for topic, _sid, _enc in stream.channels.values()})
+    notes: list[str] = []
+    size = bag.stat().st_size
+    read = sum(len(stream.messages.get(cid, ((), ()))[0]) for _t, cid in imu)
+    warns = []
+    if not summary and not stream.ended:
+        warns.append(f"the bag's MCAP file has no summary at its end (the recording did not end "
+                     f"cleanly: cut short at byte {size:,}): read the {read:,} complete Imu "
+                     f"message{'s' * (read != 1)} before the cut")
+    elif not summary:  # the data section ends whole: the summary alone is damaged or missing
+        warns.append(f"the bag's MCAP file has no readable summary (damaged, or never "
+                     f"written): read its {read:,} Imu messages from the data section")
+    elif not stream.ended:  # a summary, and yet the walk did not reach the data's end
+        warns.append(f"the bag's MCAP file is damaged at byte {stream.end:,} of {size:,} (its "
+                     f"records stop parsing there): read the {read:,} Imu messages before it; "
+                     "the rest is lost to the damage (counted as gaps)")
+    if stream.bad_chunks:
+        k = len(stream.bad_chunks)
+        warns.append(f"{k} chunk{'s' * (k != 1)} of the bag failed {'their' if k > 1 else 'its'}"
+                     f" CRC or did not decompress (the first at byte {stream.bad_chunks[0]:,}): "
+                     f"{'their' if k > 1 else 'its'} messages skipped (counted as gaps), the "
+                     "other chunks read")
+    if stream.broken_chunks:
+        k = len(stream.broken_chunks)
+        warns.append(f"{k} chunk{'s' * (k != 1)} of the bag {'are' if k > 1 else 'is'} damaged"
+                     f" (records that stop parsing, the first in the chunk at byte "
+                     f"{stream.broken_chunks[0]:,}; no CRC to tell): the messages in the damaged "
+                     f"bytes skipped (read on after them), and {stream.dropped} message"
+                     f"{'s' * (stream.dropped != 1)} the damage may begin in dropped (counted "
+                     "as gaps)")
+    sources, streams = [], {}
+    by_topic: dict[str, list[int]] = {}
+    for topic, cid in imu:
+        by_topic.setdefault(topic, []).append(cid)
+    for inst, (topic, cids) in enumerate(by_topic.items()):
+        raws: list[bytes] = []
+        log_ns: list[int] = []
+        for cid in cids:
+            r, t = stream.messages.get(cid, ([], []))
+            raws += r
+            log_ns += t
+        if not raws:
+            sources.append(Source(topic, inst, 0, 0.0, True, True, False, 0.0, 0, (topic,)))
+            continue
+        codec = _StreamDecoder(IMU_TYPE)
+        d = _decode(codec, codec, raws, np.array(log_ns, np.int64))
+        src, streamed = _source_of(topic, inst, d, log_ns, notes)
+        sources.append(src)
+        streams[id(src)] = streamed
+    if not streams:
+        held = f"channels {', '.join(topics)}" if topics else "no channel before the cut"
+        if summary and stream.ended and not (stream.bad_chunks or stream.broken_chunks):
+            return _read_bag(path, bag, sel)  # no Imu topic: rosbags' words for what it holds
+        raise ImucalError(
+            f"{name}: the ROS 2 MCAP bag is cut short at byte {size:,} (no summary: the "
+            f"recording did not end cleanly) and holds no complete sensor_msgs/msg/Imu "
+            f"message before it ({held}): copy the bag again (whole), or record again"
+            if not summary else
+            f"{name}: the ROS 2 MCAP bag is damaged and holds no readable sensor_msgs/msg/Imu "
+            f"message ({held}; {' '.join(warns)}): use an undamaged copy of the bag")
+    return _log_imu(name, sel, topics, sources, streams, notes, warns, bag_format(bag))
+
+
+def _single_mcap(bag: Path) -> Path | None:
+    """The MCAP file of a bag that is one: the file itself, or a bag folder's only storage
+    file when that is an MCAP (a split bag, several files, is left to rosbags)."""
+    if storage_kind(bag) == "mcap":
+        return bag
+    if bag.is_dir():
+        files = [p for p in bag.iterdir() if p.suffix.lower() in (".mcap", ".db3")]
+        if len(files) == 1 and storage_kind(files[0]) == "mcap":
+            return files[0]
+    return None
+
+
 def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     """The selected sensor_msgs/msg/Imu topic of a ROS 2 (or ROS 1) bag."""
+    bag = bag_path(path)
+    single = _single_mcap(bag)
+    if single is not None:  # walked record by record: its damage named (T11-1, T11-11)
+        log = _read_mcap(path, single, sel, summary=mcap_imu_topics(single) is not None)
+    else:
+        log = _read_bag(path, bag, sel)
+    if path.is_dir() and bag != path:
+        log.notes.insert(0, f"{path.name} has no metadata.yaml (the recorder did not close the "
+                            f"bag): read its bag file {bag.name}")
+    return log
+
+
+def _read_bag(path: Path, bag: Path, sel: SourceSelection) -> LogImu:
+    """A bag rosbags opens (:func:`read_bag`)."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import Stores, get_typestore
 
     name = str(path)  # the log as the user named it, for the errors
-    bag = bag_path(path)
     notes: list[str] = []
     warns: list[str] = []
     opened = bag
@@ -244,25 +626,9 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
                     raws.append(bytes(raw))
                     log_ns.append(t_ns)
                 d = _decode(reader, cons[0], raws, np.array(log_ns, np.int64))
-                stamp = d["stamp"]
-                if stamp.size and (stamp == 0).all():
-                    stamp = np.array(log_ns, np.int64)
-                    notes.append(f"{topic}: header stamps are zero; using the bag's log times")
-                elif stamp.size > 1 and (stamp == stamp[0]).all():
-                    # a driver that fills the header once: no more time than a zero stamp
-                    notes.append(f"{topic}: header.stamp is {int(stamp[0]) // 1_000_000_000}."
-                                 f"{int(stamp[0]) % 1_000_000_000:09d} s on every message (the "
-                                 "driver does not stamp its samples); using the bag's log times")
-                    stamp = np.array(log_ns, np.int64)
-                base = int(stamp.min()) if stamp.size else 0
-                t = (stamp - base) * 1e-9
-                rate, dur, gaps = describe_stream(np.sort(t))
-                src = Source(topic, inst, int(t.size), rate, True, True, False, dur, gaps,
-                             (topic,))
-                if d["frame"]:
-                    src.device_id = d["frame"]
+                src, streamed = _source_of(topic, inst, d, log_ns, notes)
                 sources.append(src)
-                streams[id(src)] = (t, d, base)
+                streams[id(src)] = streamed
     except (AnyReaderError, OSError, ValueError, KeyError) as exc:
         said = _as_named(str(exc), opened, bag)
         raise ImucalError(f"{name}: not a readable {_what(bag)} ({type(exc).__name__}: {said})"
@@ -270,6 +636,43 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
     except Exception as exc:  # noqa: BLE001 - rosbags' storage errors have no common base
         raise ImucalError(f"{name}: the bag cannot be read ({type(exc).__name__}: "
                           f"{_as_named(str(exc), opened, bag)})") from None
+    return _log_imu(name, sel, topics, sources, streams, notes, warns, bag_format(bag))
+
+
+def _source_of(topic: str, inst: int, d: _ImuMessages, log_ns: list[int], notes: list[str]
+               ) -> tuple[Source, tuple]:
+    """One Imu topic's Source and its stream (t from its first stamp, the messages, that
+    stamp in ns): ``header.stamp``, or the bag's log times where the stamps are all zero or
+    all the same (a note says so)."""
+    stamp = d["stamp"]
+    zero = stamp == 0
+    if stamp.size and zero.all():
+        stamp = np.array(log_ns, np.int64)
+        notes.append(f"{topic}: header stamps are zero; using the bag's log times")
+    elif zero.any():  # a driver that stamps 0 until its clock syncs: no stamp (T11-7)
+        k, first = int(zero.sum()), int(np.flatnonzero(zero)[0])
+        stamp = np.where(zero, np.array(log_ns, np.int64), stamp)
+        notes.append(f"{topic}: header.stamp is 0 on {k:,} of {stamp.size:,} messages (the "
+                     f"first: message {first + 1:,}), a message without a stamp: the bag's log "
+                     f"time used for {'them' if k > 1 else 'it'}")
+    elif stamp.size > 1 and (stamp == stamp[0]).all():
+        # a driver that fills the header once: no more time than a zero stamp
+        notes.append(f"{topic}: header.stamp is {int(stamp[0]) // 1_000_000_000}."
+                     f"{int(stamp[0]) % 1_000_000_000:09d} s on every message (the "
+                     "driver does not stamp its samples); using the bag's log times")
+        stamp = np.array(log_ns, np.int64)
+    base = int(stamp.min()) if stamp.size else 0
+    t = (stamp - base) * 1e-9
+    rate, dur, gaps = describe_stream(np.sort(t))
+    src = Source(topic, inst, int(t.size), rate, True, True, False, dur, gaps, (topic,))
+    if d["frame"]:
+        src.device_id = d["frame"]
+    return src, (t, d, base)
+
+
+def _log_imu(name: str, sel: SourceSelection, topics: list[str], sources: list[Source],
+             streams: dict[int, tuple], notes: list[str], warns: list[str], fmt: str) -> LogImu:
+    """The selected source of a bag's Imu topics as the LogImu the analyses take."""
     src = choose([s for s in sources if id(s) in streams] or sources, sel, name, topics)
     if id(src) not in streams:
         raise ImucalError(f"{name}: no sensor_msgs/msg/Imu topic {sel.topic!r}")
@@ -282,7 +685,7 @@ def read_bag(path: Path, sel: SourceSelection) -> LogImu:
         att_q = d["q"][has_q][:, [3, 0, 1, 2]]  # x y z w → w x y z
     meta = {"format": "ROS bag", "source": src.label, "frame_id": d["frame"]}
     return LogImu(t_s=t, accel=d["accel"], gyro=d["gyro"], temp=None, source=src,
-                  sources=sources, format=bag_format(bag),
+                  sources=sources, format=fmt,
                   frame=f"sensor_msgs/Imu frame {d['frame'] or '(none)'} taken as the sensor "
                   "frame (ROS bodies are FLU: +g on z when level, no conversion)",
                   time_base="header.stamp (ns since the Unix epoch)", attitude_t_s=att_t,
