@@ -182,6 +182,11 @@ def _refuse_unordered_time(data: ImuData) -> None:
             f"{data.shown}: t is {t[0]:.6g} s on every row (it never advances): t must "
             "increase from row to row, in seconds — give the samples' times")
     i = int(np.flatnonzero(d <= 0)[0]) + 1
+    from imucal.io.imu_csv import restart_text
+
+    restart = restart_text(t, d, i, f"row {i}")
+    if restart is not None:  # a clock that began again: not rows to sort (finding T11-5)
+        raise ImucalError(f"{data.shown}: {restart}")
     back = int(np.count_nonzero(d < 0))
     same = int(np.count_nonzero(d == 0))
     counts = ", ".join(x for x in (back and f"{back:,} step(s) back",

@@ -130,6 +130,8 @@ def _time_fault(d, fault: str):
         t = t[::-1].copy()
     elif fault == "back":
         t[3000] = t[2990]  # one stamp 10 samples back
+    elif fault == "restart":  # the clock began again at row 3000 (finding T11-5)
+        t[3000:] -= t[3000] - t[0]
     else:  # a repeated instant
         t[4000] = t[3999]
     return __import__("dataclasses").replace(d, t=t)
@@ -142,6 +144,8 @@ def _time_fault(d, fault: str):
     ("reversed", "t goes backwards at row 1 (t = 30.0055 then 30.0005 s; 5,998 step(s) back"),
     ("back", "t goes backwards at row 3000 (t = 15.0028 then 14.9577 s; 1 step(s) back"),
     ("repeat", "t goes nowhere at row 4000 (t = 20.0053 then 20.0053 s; 1 repeat(s)"),
+    ("restart", "t restarts at row 3000 (15.0028 s then 0 s, 15.0028 s back, 2,999 sample "
+                "periods"),
 ])
 def test_a_time_that_does_not_increase_is_refused_naming_the_row(call, fault, needle):
     """Session 9 T9-1: t = 0 on every row made quaternion and smoother raise ZeroDivisionError,
@@ -153,4 +157,4 @@ def test_a_time_that_does_not_increase_is_refused_naming_the_row(call, fault, ne
         (run[call] if call in run else lambda x: imucal.fuse(x, call))(d)
     msg = str(e.value)
     assert needle in msg and "\n" not in msg, msg
-    assert "must increase" in msg
+    assert ("must increase" in msg) != (fault == "restart")

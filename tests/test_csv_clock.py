@@ -72,3 +72,27 @@ def test_an_8_khz_csv_is_still_read(rows, tmp_path):
     data = data.copy()
     data[:, 0] = np.arange(len(data)) / 7900.0
     run_here("info", _write(tmp_path / "fast_ok.csv", data, header, "%.9f"))
+
+
+@pytest.mark.parametrize("command", ["info", "drift", "fuse"])
+def test_a_t_that_restarts_is_named_a_restart_not_rows_to_sort(rows, tmp_path, command):
+    """Finding T11-5: from row 1,000 on, t 5 s less (a logger or board that reset, its clock
+    from 0 again, the logger writing on). Refused as "time goes backwards … sort the rows";
+    sorted as advised, the two runs interleave into one recording at twice the rate, which
+    every command read without a word (the tester's: 198 Hz, noise densities 30 % low). Now
+    named as a restart with the fixes that keep the runs apart; two rows out of order still
+    get the advice to sort."""
+    data, header = rows
+    data = data.copy()
+    data[999:, 0] -= 5.0
+    path = _write(tmp_path / "restart.csv", data, header)
+    proc = run_here(command, path, check=False)
+    assert_one_line_error(proc, "restart.csv", "t restarts at line 1001", "sample periods",
+                          "split the samples at line 1001", "add the first run's end")
+    assert "sort the rows or" not in proc.stderr
+    swapped = data.copy()
+    swapped[999:, 0] += 5.0
+    swapped[[100, 101]] = swapped[[101, 100]]
+    proc = run_here(command, _write(tmp_path / "swapped.csv", swapped, header), check=False)
+    assert_one_line_error(proc, "swapped.csv", "time goes backwards at line 103",
+                          "sort the rows")

@@ -399,10 +399,41 @@ def _numeric(df: pd.DataFrame, cols: dict, name: str, path: Path,
     return values
 
 
+RESTART_PERIODS = 10
+"""A step of t back by more than this many sample periods (the median step forward), followed
+by as many rows that go forward again, is a clock that restarted (a logger or board reset:
+``millis()`` back to 0), not rows out of order: sorting would interleave the two runs into one
+recording at twice the rate (finding T11-5)."""
+
+
+def restart_text(t: np.ndarray, d: np.ndarray, i: int, at: str) -> str | None:
+    """The refusal of the step back before row ``i`` (``d``: t's steps) when it is a restart
+    (:data:`RESTART_PERIODS`), naming the place as ``at`` ("line 6002", "row 6000"), else
+    None."""
+    forward = d[d > 0]
+    if d[i - 1] >= 0 or not forward.size:
+        return None
+    period = float(np.median(forward))
+    after = d[i:i + RESTART_PERIODS]
+    if -d[i - 1] <= RESTART_PERIODS * period or len(after) < RESTART_PERIODS \
+            or not (after > 0).all():
+        return None
+    runs = int(np.count_nonzero(d < -RESTART_PERIODS * period)) + 1
+    more = "" if runs == 2 else f" ({runs} runs in all: the first restart shown)"
+    return (f"t restarts at {at} ({t[i - 1]:.6g} s then {t[i]:.6g} s, {-d[i - 1]:.6g} s back, "
+            f"{-d[i - 1] / period:,.0f} sample periods: the logger or the board restarted and "
+            f"its clock began again){more}: split the samples at {at} and give each part on its "
+            "own, or add the first run's end to the later t — sorting the rows would "
+            "interleave the two runs into one recording")
+
+
 def check_time(t: np.ndarray, path: Path) -> None:
     d = np.diff(t)
     if d.size and (d <= 0).any():
         i = int(np.flatnonzero(d <= 0)[0]) + 1
+        restart = restart_text(t, d, i, f"line {i + 2}")
+        if restart is not None:
+            raise ImucalError(f"{path}: {restart}")
         raise ImucalError(
             f"{path}: time goes {'backwards' if d[i - 1] < 0 else 'nowhere'} at line {i + 2} "
             f"(t = {t[i - 1]:.6g} then {t[i]:.6g}); t must increase strictly — sort the rows or "
