@@ -110,6 +110,10 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
         data.path = str(path)
         if session.samples == 0:
             raise ImucalError(no_samples_reason(session, path))
+        if session.config.source != "sim":  # (a noise-free simulation holds its poses still)
+            dead = dead_stretch_error(data)
+            if dead is not None:
+                raise ImucalError(f"{path}: {dead}")
         return _enough(data, path), session
     if kind != "csv":
         try:
@@ -365,6 +369,65 @@ def dead_sensors(data: ImuData) -> list[tuple[str, bool]]:
     return out
 
 
+DEAD_STRETCH_ROWS = 50
+DEAD_STRETCH_S = 1.0
+"""A stretch of at least this many samples and seconds over which all six axes repeat the
+sample before exactly is a sensor that stopped measuring mid-recording (finding T11-6): no
+sensor's noise leaves six axes alone for two samples running; a hung I2C bus or a brown-out
+with the logger writing on does (all zero, or the last values read)."""
+
+
+def dead_stretch(accel, gyro, t) -> tuple[int, int] | None:
+    """The longest run of samples [i, j) each of which repeats sample i's six values exactly,
+    when it holds :data:`DEAD_STRETCH_ROWS` samples and spans :data:`DEAD_STRETCH_S`, and is
+    not the whole recording (that is :func:`dead_sensors`'); None otherwise."""
+    import numpy as np
+
+    n = len(t)
+    if n < DEAD_STRETCH_ROWS:
+        return None
+    same = np.zeros(n + 1, np.int8)  # 1 B per sample; the comparisons a block at a time
+    for a in range(1, n, 1 << 20):
+        b = min(n, a + (1 << 20))
+        same[a:b] = (accel[a:b] == accel[a - 1:b - 1]).all(axis=1) & \
+            (gyro[a:b] == gyro[a - 1:b - 1]).all(axis=1)
+    edges = np.flatnonzero(np.diff(same))  # runs of repeats: [edges[2k], edges[2k + 1])
+    if not len(edges):
+        return None
+    starts, stops = edges[0::2], edges[1::2]
+    k = int(np.argmax(stops - starts))
+    i, j = int(starts[k]), int(stops[k]) + 1  # the sample repeated, and the run after it
+    if j - i < DEAD_STRETCH_ROWS or t[j - 1] - t[i] < DEAD_STRETCH_S or (i == 0 and j == n):
+        return None
+    return i, j
+
+
+def dead_stretch_error(data: ImuData, line_offset: int | None = None) -> str | None:
+    """The refusal of samples with a :func:`dead_stretch`, naming where it lies (CSV lines
+    when ``line_offset`` is given: line = row + offset; else sample numbers), or None."""
+    import numpy as np
+
+    found = dead_stretch(data.accel, data.gyro, data.t)
+    if found is None:
+        return None
+    i, j = found
+    t, n = data.t, data.n
+
+    def at(k: int) -> str:
+        return f"t = {t[k]:.3f} s ({'line' if line_offset is not None else 'sample'} " \
+               f"{k + (line_offset or 0):,})"
+
+    values = np.r_[data.accel[i], data.gyro[i]]
+    what = "0 on every axis" if not values.any() else \
+        "the values " + ", ".join(f"{v:.4g}" for v in values)
+    span = f"from {at(i)} to the end" if j == n else f"from {at(i)} to {at(j - 1)}"
+    return (f"the accelerometer and gyro read {what} on all {j - i:,} samples {span}, "
+            f"{t[j - 1] - t[i]:.1f} s: the sensor stopped measuring there (a hung I2C bus or a "
+            "brown-out, the logger writing on; no sensor's noise leaves six axes alone for two "
+            "samples) — cut those samples out and give the rest: nothing in them is a "
+            "measurement")
+
+
 def config_doubt(session: Session) -> str | None:
     """Whether the configuration's accelerometer range fits the counts: the median magnitude of
     (mostly) still samples, at the configured range, is about 1 g. A metadata record sits outside
@@ -471,6 +534,9 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
     from imucal.mpu6050 import G0
 
     u = units or CsvUnits()
+    dead = dead_stretch_error(data, line_offset=2)
+    if dead is not None:
+        raise ImucalError(f"{path}: {dead}")
     for sensor, zero in dead_sensors(data):
         reads = "exactly 0" if zero else "one value"
         said = (f"{path}: the {sensor} reads {reads} on all {data.n:,} samples: "
