@@ -509,15 +509,44 @@ def beyond_limits(values, limit: float):
         return ~(np.abs(v) <= limit).all(axis=-1)
 
 
+ZEROED_RUN_MAX = 2
+"""Flight logs: a sensor's three axes exactly 0.0 on this many samples running at most, amid
+samples that are not, is a zeroed record (finding T11-2): a live IMU's noise never leaves a
+float at exactly 0 on three axes, and a zero block inside one message leaves the message
+sequence whole (T10-1's check at a break does not see it)."""
+
+
+def zeroed_samples(values) -> np.ndarray:
+    """Per sample (row of an N×3 array): its three axes exactly 0.0 (or −0.0) in a run of at
+    most :data:`ZEROED_RUN_MAX` such samples with a sample that is not on each side (a longer
+    run, or all of them, is a sensor reading 0, which the loader names otherwise)."""
+    import numpy as np
+
+    v = np.asarray(values, float)
+    zero = (v == 0.0).all(axis=-1)
+    out = np.zeros(len(v), bool)
+    if not zero.any() or zero.all():
+        return out
+    z = np.r_[0, zero.astype(np.int8), 0]
+    edges = np.flatnonzero(np.diff(z))
+    for a, b in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
+        if b - a <= ZEROED_RUN_MAX and a > 0 and b < len(v):
+            out[a:b] = True
+    return out
+
+
 def impossible_log_samples(accel, gyro, temp=None) -> dict[str, np.ndarray]:
     """Masks of the flight-log samples whose values no IMU measures (``accel``, ``gyro``,
-    ``temp``: not finite or beyond LOG_ACCEL_LIMIT_G / LOG_GYRO_LIMIT_DPS / LOG_TEMP_LIMITS_C)."""
+    ``temp``: not finite or beyond LOG_ACCEL_LIMIT_G / LOG_GYRO_LIMIT_DPS / LOG_TEMP_LIMITS_C;
+    ``accel0``, ``gyro0``: three axes exactly 0 amid samples that are not,
+    :func:`zeroed_samples`)."""
     import numpy as np
 
     from imucal.mpu6050 import G0
 
     out = {"accel": beyond_limits(accel, LOG_ACCEL_LIMIT_G * G0),
-           "gyro": beyond_limits(gyro, np.radians(LOG_GYRO_LIMIT_DPS))}
+           "gyro": beyond_limits(gyro, np.radians(LOG_GYRO_LIMIT_DPS)),
+           "accel0": zeroed_samples(accel), "gyro0": zeroed_samples(gyro)}
     if temp is not None:
         lo, hi = LOG_TEMP_LIMITS_C
         t = np.asarray(temp, float)
@@ -537,6 +566,12 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
     dead = dead_stretch_error(data, line_offset=2)
     if dead is not None:
         raise ImucalError(f"{path}: {dead}")
+    zeroed = np.flatnonzero(zeroed_samples(data.accel))
+    if len(zeroed):  # (a gyro may round to 0 at rest: only the accelerometer's 1 g cannot)
+        raise ImucalError(
+            f"{path}: line {int(zeroed[0]) + 2:,}: the accelerometer reads exactly 0 on all "
+            f"three axes where the rows beside it do not ({len(zeroed):,} such row(s)): a "
+            "zeroed or damaged row, not a measurement; fix or remove that row")
     for sensor, zero in dead_sensors(data):
         reads = "exactly 0" if zero else "one value"
         said = (f"{path}: the {sensor} reads {reads} on all {data.n:,} samples: "

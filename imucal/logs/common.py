@@ -521,6 +521,9 @@ def _clean(log: LogImu, t: np.ndarray) -> np.ndarray:
     if value_bad.any():
         words = {"accel": f"accelerometer non-finite or beyond ±{LOG_ACCEL_LIMIT_G:g} g",
                  "gyro": f"gyro non-finite or beyond ±{LOG_GYRO_LIMIT_DPS:g} deg/s",
+                 "accel0": "accelerometer exactly 0 on three axes amid samples that are not "
+                           "(a zeroed record)",
+                 "gyro0": "gyro exactly 0 on three axes amid samples that are not",
                  "temp": "temperature non-finite or outside "
                          f"{LOG_TEMP_LIMITS_C[0]:g}…{LOG_TEMP_LIMITS_C[1]:g} °C"}
         parts = ", ".join(f"{int(m.sum())} {words[k]}" for k, m in masks.items() if m.any())
