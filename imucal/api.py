@@ -156,9 +156,81 @@ def _replace(settings: Any, options: dict[str, Any], call: str) -> Any:
 def _data(data: ImuData | str | Path) -> ImuData:
     if isinstance(data, (str, Path)):
         return load(data)  # its reader refuses what is not a number
+    data = _shaped(data)
     _refuse_non_finite(data)
     _refuse_unordered_time(data)
+    _refuse_rate_mismatch(data)
     return data
+
+
+def _shaped(data: ImuData) -> ImuData:
+    """``data`` with its arrays as float arrays (a list given for one is converted), refused in
+    one line naming the array and the shape it must have when one does not fit ``t`` (N): t N,
+    accel and gyro N×3, temp N or None (finding T11-10: a gyro a row short, an accelerometer of
+    two columns or a temp of 10 rows raised ValueError or IndexError deep inside a method)."""
+    import dataclasses
+
+    import numpy as np
+
+    from imucal.errors import ImucalError
+
+    def as_array(name: str, v):
+        try:
+            return np.asarray(v, float)
+        except (TypeError, ValueError):
+            raise ImucalError(f"{data.shown}: {name} is not an array of numbers "
+                              f"({type(v).__name__}): give a numpy array") from None
+
+    t = as_array("t", data.t)
+    if t.ndim != 1:
+        raise ImucalError(f"{data.shown}: t has shape {t.shape}: it must be one value per "
+                          "sample (shape (N,))")
+    n = len(t)
+    arrays = {"t": t}
+    for name, want in (("accel", (n, 3)), ("gyro", (n, 3)), ("temp", (n,))):
+        v = getattr(data, name)
+        if v is None and name == "temp":
+            continue
+        a = as_array(name, v)
+        if a.shape != want:
+            raise ImucalError(
+                f"{data.shown}: {name} has shape {a.shape}, t {n:,} samples: {name} must be "
+                f"{'N×3 (x, y, z per sample)' if len(want) == 2 else 'one value per sample'} "
+                f"with N = len(t) = {n:,} — cut every array to the same rows"
+                + (" (or temp=None)" if name == "temp" else ""))
+        arrays[name] = a
+    changed = {k: a for k, a in arrays.items() if a is not getattr(data, k)}
+    return dataclasses.replace(data, **changed) if changed else data
+
+
+RATE_MISMATCH = 1.5
+"""``rate_hz`` and the median step of ``t`` may differ by this factor at most (a rate changed
+mid-way, many gaps); beyond it one of them is in the wrong unit (finding T11-10)."""
+
+
+def _refuse_rate_mismatch(data: ImuData) -> None:
+    """Refuse a ``t`` whose median step disagrees with ``rate_hz`` (t rescaled in a notebook:
+    in milliseconds, or divided by 1000 once too often), which the methods integrated at the
+    wrong period without a word (finding T11-10: the smoother's roll −5…6° where the flight
+    rolls −57…51°)."""
+    import numpy as np
+
+    from imucal.errors import ImucalError
+
+    if len(data.t) < 3 or not (data.rate_hz and np.isfinite(data.rate_hz)):
+        return
+    step = float(np.median(np.diff(data.t)))
+    if not step > 0:
+        return
+    ratio = (1.0 / step) / data.rate_hz
+    if 1 / RATE_MISMATCH <= ratio <= RATE_MISMATCH:
+        return
+    hint = ("multiply t by 1000 if it was divided once too often" if ratio > 1
+            else "divide t by 1000 if it is in milliseconds")
+    raise ImucalError(
+        f"{data.shown}: t steps by {step:.4g} s (median), a rate of {1.0 / step:.4g} Hz, but "
+        f"rate_hz is {data.rate_hz:.4g} Hz: t must be in seconds — {hint}, or set rate_hz to "
+        "the samples' rate (dataclasses.replace(data, rate_hz=…))")
 
 
 def _refuse_unordered_time(data: ImuData) -> None:

@@ -158,3 +158,43 @@ def test_a_time_that_does_not_increase_is_refused_naming_the_row(call, fault, ne
     msg = str(e.value)
     assert needle in msg and "\n" not in msg, msg
     assert ("must increase" in msg) != (fault == "restart")
+
+
+@pytest.mark.parametrize("call", ["quaternion", "smoother", "drift", "calibrate"])
+@pytest.mark.parametrize(("fault", "needle"), [
+    ("gyro short", "gyro has shape (5998, 3), t 5,999 samples: gyro must be N×3"),
+    ("accel 2 columns", "accel has shape (5999, 2), t 5,999 samples: accel must be N×3"),
+    ("temp 10 rows", "temp has shape (10,), t 5,999 samples: temp must be one value per"),
+    ("t 2-D", "t has shape (5999, 1)"),
+    ("t / 1000", "a rate of 1.999e+05 Hz, but rate_hz is 199.9 Hz: t must be in seconds — "
+                 "multiply t by 1000"),
+    ("t * 1000", "a rate of 0.1999 Hz, but rate_hz is 199.9 Hz: t must be in seconds — "
+                 "divide t by 1000"),
+])
+def test_arrays_that_do_not_fit_t_are_refused_naming_them(call, fault, needle):
+    """Finding T11-10: a gyro a row short, an accelerometer of two columns or a temp of 10 rows
+    raised ValueError / IndexError from deep inside a method; a t rescaled by 1000 either way
+    was fused without a word (the smoother's roll −5…6° where the flight rolls −57…51°). Each
+    is refused in one line naming the array and the fix, as the CSV reader refuses a file."""
+    import dataclasses
+
+    d = imucal.load(FLIGHT_LOG)
+    change = {"gyro short": {"gyro": d.gyro[:-1]}, "accel 2 columns": {"accel": d.accel[:, :2]},
+              "temp 10 rows": {"temp": d.temp[:10]}, "t 2-D": {"t": d.t[:, None]},
+              "t / 1000": {"t": d.t / 1000}, "t * 1000": {"t": d.t * 1000}}[fault]
+    x = dataclasses.replace(d, **change)
+    run = {"calibrate": imucal.calibrate, "drift": imucal.drift}
+    with pytest.raises(ImucalError) as e:
+        (run[call] if call in run else lambda v: imucal.fuse(v, call))(x)
+    msg = str(e.value)
+    assert needle in msg and "\n" not in msg, msg
+
+
+def test_a_list_for_an_array_is_taken_as_the_array():
+    """A plain list (accel=d.accel.tolist()) raised AttributeError: 'list' object has no
+    attribute 'mean'; it is converted, and the attitude is the array's."""
+    import dataclasses
+
+    d = imucal.load(FLIGHT_LOG)
+    r = imucal.fuse(dataclasses.replace(d, accel=d.accel.tolist()), "quaternion")
+    assert np.array_equal(r.q, imucal.fuse(d, "quaternion").q)
