@@ -631,7 +631,7 @@ def test_preflight_calibration_on_an_idling_drone(tmp_path):
                              "-o", out, "--json").stdout)
     b = np.array(obj["preflight"]["residual_bias"])
     assert np.abs(b - truth).max() < 0.005, (b, truth)
-    assert obj["preflight"]["units"] == "rad/s"
+    assert obj["preflight"]["units"]["residual_bias"] == "rad/s"  # a map (finding T11-9)
     assert obj["preflight"]["seconds"] == pytest.approx(30, abs=0.1)
     cal = read_calibration(out)
     assert np.allclose(cal.gyro_bias, b) and np.allclose(cal.gyro_matrix, np.eye(3))

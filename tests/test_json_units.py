@@ -48,6 +48,31 @@ def test_calibrate_json_states_the_units_its_numbers_are_in(multi_session):
     assert json.loads(out.read_text())["accel"]["units"] == obj["accel"]["units"]
 
 
+def test_preflight_json_states_its_units_as_a_map(tmp_path):
+    """Finding T11-9: calibrate --method preflight's ``preflight.units`` was the string
+    "rad/s", which a reader iterating the map fails on and which named seconds, temperatures
+    and fractions rad/s; ``gyro.bias_sigma`` had no unit. A map now, every number's unit
+    (checked against the simulated preflight's own seconds and temperatures)."""
+    from imucal.sim.simulator import SimSettings, simulate
+
+    path = tmp_path / "ground.mcap"
+    simulate(SimSettings(scenario="preflight", seed=1)).write(path)
+    obj = json.loads(run_here("calibrate", path, "--method", "preflight", "--json").stdout)
+    pre, units = obj["preflight"], obj["preflight"]["units"]
+    assert isinstance(units, dict)
+    assert _numeric_keys(pre) <= set(units), _numeric_keys(pre) - set(units)
+    for key in ("sigma_parts", "drift_over_time"):
+        nested = {f"{key}.{k}" for k in _numeric_keys(pre[key])}
+        assert nested <= set(units), nested - set(units)
+    assert units["residual_bias"] == "rad/s" and units["seconds"] == units["t_s"] == "s"
+    assert units["temperature_c"] == "°C" and units["still_fraction"] == "1"
+    data = load_imu(path)
+    assert abs(pre["seconds"] - (data.t[-1] - data.t[0])) < 1.0
+    assert 0 <= pre["still_fraction"] <= 1 and 0 < pre["temperature_c"] < 80
+    assert _numeric_keys(obj["gyro"]) <= set(obj["gyro"]["units"])  # bias_sigma among them
+    assert obj["gyro"]["units"]["bias_sigma"] == "rad/s"
+
+
 def test_tempcal_json_states_the_units_of_its_temperature_model(sim_dir):
     warm = make_session(sim_dir, "units_warm", scenario="warm-up", seed=22, duration_s=600.0,
                         warmup=WarmupSettings(start_c=15.0, end_c=40.0, tau_s=120.0))

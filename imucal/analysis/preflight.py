@@ -24,7 +24,7 @@ from imucal.algo.attitude.preflight import (
 from imucal.algo.attitude.tilt import initial_attitude
 from imucal.analysis.calibrate_settings import check_latitude
 from imucal.errors import ImucalError
-from imucal.io.calibration_file import Calibration, to_json
+from imucal.io.calibration_file import Calibration, to_json, with_units
 from imucal.io.imu_data import ImuData
 from imucal.mpu6050 import G0
 
@@ -75,7 +75,7 @@ class PreflightResult:
         obj["gyro"]["bias_sigma"] = np.sqrt((m_inv ** 2) @ self.sigma ** 2).tolist()
         obj["preflight"] = {
             "residual_bias": self.residual_bias.tolist(), "sigma": self.sigma.tolist(),
-            "units": "rad/s", "seconds": self.seconds, "still_fraction": self.still_fraction,
+            "seconds": self.seconds, "still_fraction": self.still_fraction,
             "up_in_sensor": self.up.tolist(), "earth_rate": self.earth_rate,
             "holds_at": "the end of the recording (take-off)", "t_s": self.seconds,
             "temperature_c": self.temperature_c,
@@ -89,7 +89,9 @@ class PreflightResult:
                                 "axes": "horizontal only (the loop does not see the vertical)"},
             "notes": self.notes,
         }
-        return obj
+        # the units maps again, with gyro.bias_sigma and the preflight object's (it was the
+        # string "rad/s", which named seconds and temperatures rad/s too: finding T11-9)
+        return with_units(obj)
 
 
 MIN_TEMP_SLOPE_C = 0.3

@@ -166,6 +166,12 @@ UNITS: dict[str, dict[str, str]] = {
              "g_sensitivity.residual_rms": "rad/s"},
     "temperature_c": {"mean": "°C", "min": "°C", "max": "°C"},
     "static_intervals": {"initial_still_s": "s", "intervals.mean": "m/s²"},
+    "preflight": {"residual_bias": "rad/s", "sigma": "rad/s", "seconds": "s",
+                  "still_fraction": "1", "up_in_sensor": "1", "t_s": "s",
+                  "temperature_c": "°C", "temperature_change_c": "°C",
+                  "sigma_parts.noise": "rad/s", "sigma_parts.wander": "rad/s",
+                  "sigma_parts.temperature_slope": "rad/s", "drift_over_time.t_s": "s",
+                  "drift_over_time.drift": "rad/s"},
 }
 """The unit of each number of the calibration file, per object ("": the top level), as the
 ``units`` map each object carries (docs/conventions.md §3.3): a reader need not know that imucal
