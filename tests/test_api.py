@@ -130,6 +130,8 @@ def _time_fault(d, fault: str):
         t = t[::-1].copy()
     elif fault == "back":
         t[3000] = t[2990]  # one stamp 10 samples back
+    elif fault == "restart":  # the clock began again at row 3000 (finding T11-5)
+        t[3000:] -= t[3000] - t[0]
     else:  # a repeated instant
         t[4000] = t[3999]
     return __import__("dataclasses").replace(d, t=t)
@@ -142,6 +144,8 @@ def _time_fault(d, fault: str):
     ("reversed", "t goes backwards at row 1 (t = 30.0055 then 30.0005 s; 5,998 step(s) back"),
     ("back", "t goes backwards at row 3000 (t = 15.0028 then 14.9577 s; 1 step(s) back"),
     ("repeat", "t goes nowhere at row 4000 (t = 20.0053 then 20.0053 s; 1 repeat(s)"),
+    ("restart", "t restarts at row 3000 (15.0028 s then 0 s, 15.0028 s back, 2,999 sample "
+                "periods"),
 ])
 def test_a_time_that_does_not_increase_is_refused_naming_the_row(call, fault, needle):
     """Session 9 T9-1: t = 0 on every row made quaternion and smoother raise ZeroDivisionError,
@@ -153,4 +157,44 @@ def test_a_time_that_does_not_increase_is_refused_naming_the_row(call, fault, ne
         (run[call] if call in run else lambda x: imucal.fuse(x, call))(d)
     msg = str(e.value)
     assert needle in msg and "\n" not in msg, msg
-    assert "must increase" in msg
+    assert ("must increase" in msg) != (fault == "restart")
+
+
+@pytest.mark.parametrize("call", ["quaternion", "smoother", "drift", "calibrate"])
+@pytest.mark.parametrize(("fault", "needle"), [
+    ("gyro short", "gyro has shape (5998, 3), t 5,999 samples: gyro must be N×3"),
+    ("accel 2 columns", "accel has shape (5999, 2), t 5,999 samples: accel must be N×3"),
+    ("temp 10 rows", "temp has shape (10,), t 5,999 samples: temp must be one value per"),
+    ("t 2-D", "t has shape (5999, 1)"),
+    ("t / 1000", "a rate of 1.999e+05 Hz, but rate_hz is 199.9 Hz: t must be in seconds — "
+                 "multiply t by 1000"),
+    ("t * 1000", "a rate of 0.1999 Hz, but rate_hz is 199.9 Hz: t must be in seconds — "
+                 "divide t by 1000"),
+])
+def test_arrays_that_do_not_fit_t_are_refused_naming_them(call, fault, needle):
+    """Finding T11-10: a gyro a row short, an accelerometer of two columns or a temp of 10 rows
+    raised ValueError / IndexError from deep inside a method; a t rescaled by 1000 either way
+    was fused without a word (the smoother's roll −5…6° where the flight rolls −57…51°). Each
+    is refused in one line naming the array and the fix, as the CSV reader refuses a file."""
+    import dataclasses
+
+    d = imucal.load(FLIGHT_LOG)
+    change = {"gyro short": {"gyro": d.gyro[:-1]}, "accel 2 columns": {"accel": d.accel[:, :2]},
+              "temp 10 rows": {"temp": d.temp[:10]}, "t 2-D": {"t": d.t[:, None]},
+              "t / 1000": {"t": d.t / 1000}, "t * 1000": {"t": d.t * 1000}}[fault]
+    x = dataclasses.replace(d, **change)
+    run = {"calibrate": imucal.calibrate, "drift": imucal.drift}
+    with pytest.raises(ImucalError) as e:
+        (run[call] if call in run else lambda v: imucal.fuse(v, call))(x)
+    msg = str(e.value)
+    assert needle in msg and "\n" not in msg, msg
+
+
+def test_a_list_for_an_array_is_taken_as_the_array():
+    """A plain list (accel=d.accel.tolist()) raised AttributeError: 'list' object has no
+    attribute 'mean'; it is converted, and the attitude is the array's."""
+    import dataclasses
+
+    d = imucal.load(FLIGHT_LOG)
+    r = imucal.fuse(dataclasses.replace(d, accel=d.accel.tolist()), "quaternion")
+    assert np.array_equal(r.q, imucal.fuse(d, "quaternion").q)

@@ -110,6 +110,10 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
         data.path = str(path)
         if session.samples == 0:
             raise ImucalError(no_samples_reason(session, path))
+        if session.config.source != "sim":  # (a noise-free simulation holds its poses still)
+            dead = dead_stretch_error(data)
+            if dead is not None:
+                raise ImucalError(f"{path}: {dead}")
         return _enough(data, path), session
     if kind != "csv":
         try:
@@ -365,6 +369,65 @@ def dead_sensors(data: ImuData) -> list[tuple[str, bool]]:
     return out
 
 
+DEAD_STRETCH_ROWS = 50
+DEAD_STRETCH_S = 1.0
+"""A stretch of at least this many samples and seconds over which all six axes repeat the
+sample before exactly is a sensor that stopped measuring mid-recording (finding T11-6): no
+sensor's noise leaves six axes alone for two samples running; a hung I2C bus or a brown-out
+with the logger writing on does (all zero, or the last values read)."""
+
+
+def dead_stretch(accel, gyro, t) -> tuple[int, int] | None:
+    """The longest run of samples [i, j) each of which repeats sample i's six values exactly,
+    when it holds :data:`DEAD_STRETCH_ROWS` samples and spans :data:`DEAD_STRETCH_S`, and is
+    not the whole recording (that is :func:`dead_sensors`'); None otherwise."""
+    import numpy as np
+
+    n = len(t)
+    if n < DEAD_STRETCH_ROWS:
+        return None
+    same = np.zeros(n + 1, np.int8)  # 1 B per sample; the comparisons a block at a time
+    for a in range(1, n, 1 << 20):
+        b = min(n, a + (1 << 20))
+        same[a:b] = (accel[a:b] == accel[a - 1:b - 1]).all(axis=1) & \
+            (gyro[a:b] == gyro[a - 1:b - 1]).all(axis=1)
+    edges = np.flatnonzero(np.diff(same))  # runs of repeats: [edges[2k], edges[2k + 1])
+    if not len(edges):
+        return None
+    starts, stops = edges[0::2], edges[1::2]
+    k = int(np.argmax(stops - starts))
+    i, j = int(starts[k]), int(stops[k]) + 1  # the sample repeated, and the run after it
+    if j - i < DEAD_STRETCH_ROWS or t[j - 1] - t[i] < DEAD_STRETCH_S or (i == 0 and j == n):
+        return None
+    return i, j
+
+
+def dead_stretch_error(data: ImuData, line_offset: int | None = None) -> str | None:
+    """The refusal of samples with a :func:`dead_stretch`, naming where it lies (CSV lines
+    when ``line_offset`` is given: line = row + offset; else sample numbers), or None."""
+    import numpy as np
+
+    found = dead_stretch(data.accel, data.gyro, data.t)
+    if found is None:
+        return None
+    i, j = found
+    t, n = data.t, data.n
+
+    def at(k: int) -> str:
+        return f"t = {t[k]:.3f} s ({'line' if line_offset is not None else 'sample'} " \
+               f"{k + (line_offset or 0):,})"
+
+    values = np.r_[data.accel[i], data.gyro[i]]
+    what = "0 on every axis" if not values.any() else \
+        "the values " + ", ".join(f"{v:.4g}" for v in values)
+    span = f"from {at(i)} to the end" if j == n else f"from {at(i)} to {at(j - 1)}"
+    return (f"the accelerometer and gyro read {what} on all {j - i:,} samples {span}, "
+            f"{t[j - 1] - t[i]:.1f} s: the sensor stopped measuring there (a hung I2C bus or a "
+            "brown-out, the logger writing on; no sensor's noise leaves six axes alone for two "
+            "samples) — cut those samples out and give the rest: nothing in them is a "
+            "measurement")
+
+
 def config_doubt(session: Session) -> str | None:
     """Whether the configuration's accelerometer range fits the counts: the median magnitude of
     (mostly) still samples, at the configured range, is about 1 g. A metadata record sits outside
@@ -446,15 +509,44 @@ def beyond_limits(values, limit: float):
         return ~(np.abs(v) <= limit).all(axis=-1)
 
 
+ZEROED_RUN_MAX = 2
+"""Flight logs: a sensor's three axes exactly 0.0 on this many samples running at most, amid
+samples that are not, is a zeroed record (finding T11-2): a live IMU's noise never leaves a
+float at exactly 0 on three axes, and a zero block inside one message leaves the message
+sequence whole (T10-1's check at a break does not see it)."""
+
+
+def zeroed_samples(values) -> np.ndarray:
+    """Per sample (row of an N×3 array): its three axes exactly 0.0 (or −0.0) in a run of at
+    most :data:`ZEROED_RUN_MAX` such samples with a sample that is not on each side (a longer
+    run, or all of them, is a sensor reading 0, which the loader names otherwise)."""
+    import numpy as np
+
+    v = np.asarray(values, float)
+    zero = (v == 0.0).all(axis=-1)
+    out = np.zeros(len(v), bool)
+    if not zero.any() or zero.all():
+        return out
+    z = np.r_[0, zero.astype(np.int8), 0]
+    edges = np.flatnonzero(np.diff(z))
+    for a, b in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
+        if b - a <= ZEROED_RUN_MAX and a > 0 and b < len(v):
+            out[a:b] = True
+    return out
+
+
 def impossible_log_samples(accel, gyro, temp=None) -> dict[str, np.ndarray]:
     """Masks of the flight-log samples whose values no IMU measures (``accel``, ``gyro``,
-    ``temp``: not finite or beyond LOG_ACCEL_LIMIT_G / LOG_GYRO_LIMIT_DPS / LOG_TEMP_LIMITS_C)."""
+    ``temp``: not finite or beyond LOG_ACCEL_LIMIT_G / LOG_GYRO_LIMIT_DPS / LOG_TEMP_LIMITS_C;
+    ``accel0``, ``gyro0``: three axes exactly 0 amid samples that are not,
+    :func:`zeroed_samples`)."""
     import numpy as np
 
     from imucal.mpu6050 import G0
 
     out = {"accel": beyond_limits(accel, LOG_ACCEL_LIMIT_G * G0),
-           "gyro": beyond_limits(gyro, np.radians(LOG_GYRO_LIMIT_DPS))}
+           "gyro": beyond_limits(gyro, np.radians(LOG_GYRO_LIMIT_DPS)),
+           "accel0": zeroed_samples(accel), "gyro0": zeroed_samples(gyro)}
     if temp is not None:
         lo, hi = LOG_TEMP_LIMITS_C
         t = np.asarray(temp, float)
@@ -471,6 +563,15 @@ def plausible_csv(data: ImuData, path: Path, units: CsvUnits | None) -> ImuData:
     from imucal.mpu6050 import G0
 
     u = units or CsvUnits()
+    dead = dead_stretch_error(data, line_offset=2)
+    if dead is not None:
+        raise ImucalError(f"{path}: {dead}")
+    zeroed = np.flatnonzero(zeroed_samples(data.accel))
+    if len(zeroed):  # (a gyro may round to 0 at rest: only the accelerometer's 1 g cannot)
+        raise ImucalError(
+            f"{path}: line {int(zeroed[0]) + 2:,}: the accelerometer reads exactly 0 on all "
+            f"three axes where the rows beside it do not ({len(zeroed):,} such row(s)): a "
+            "zeroed or damaged row, not a measurement; fix or remove that row")
     for sensor, zero in dead_sensors(data):
         reads = "exactly 0" if zero else "one value"
         said = (f"{path}: the {sensor} reads {reads} on all {data.n:,} samples: "
