@@ -71,16 +71,3 @@ def test_a_climb_while_yawing_is_not_a_turn_flight_seed_27(fused):
     inc = inclination_rmse_deg(r.q, d.truth_q, None)
     inc_o = inclination_rmse_deg(ro.q, d.truth_q, None)
     assert inc <= inc_o, (inc, inc_o)  # was 1.038° against 0.415°
-
-
-@pytest.mark.parametrize("seed", [11, 35])
-def test_heading_after_a_calibration_no_worse_than_offline_vqf(fused, seed):
-    """After a calibration the drift smoother takes its priors from what the calibration
-    leaves (fuse._calibrated_drift): no scale states for an exact gyro matrix, the
-    accelerometer's direction error a state, the hovers weighed by what they measure. Seeds
-    11 (tuned on) and 35 (held out): yaw 2.43° and 3.44° before, against offline VQF's 1.27°
-    and 2.56° (after: 0.95°, 1.10°)."""
-    d, _, r = fused(seed, "smoother")
-    _, _, ro = fused(seed, "vqf-offline")
-    yaw, yaw_o = _yaw_drift_deg(r.q, d.truth_q), _yaw_drift_deg(ro.q, d.truth_q)
-    assert yaw <= yaw_o, (yaw, yaw_o)

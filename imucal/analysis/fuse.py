@@ -22,7 +22,6 @@ from imucal.algo.attitude.complementary import (
     equivalent_time_constant,
     step_cap,
 )
-from imucal.algo.attitude.drift_smoother import DEFAULT_DRIFT, DriftSmootherSettings
 from imucal.algo.attitude.gaps import (
     SWING_RATE_DPS,
     bias_random_walk_rad_s,
@@ -506,9 +505,8 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
         return fused
     rest_sigma = np.zeros(3)
     b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
-    passes = _after_tempcal(data, replace(SmootherSettings().bias, gravity_mps2=g_rest), notes)
-    settings = SmootherSettings(tau_s=s.tau_s, bias=passes,
-                                drift=_calibrated_drift(data, passes))
+    settings = SmootherSettings(tau_s=s.tau_s, bias=_after_tempcal(
+        data, replace(SmootherSettings().bias, gravity_mps2=g_rest), notes))
     holes = smoother_holes(t, fs, SMOOTH_FILL_PIECES * s.tau_s)
     temp = data.temp
     if holes is None:
@@ -815,24 +813,6 @@ def _smooth_pieces(g: np.ndarray, a: np.ndarray, t: np.ndarray, fs: float,
 UNCALIBRATED_BIAS_DPS = 20.0
 """The MPU-6050's zero-rate output tolerance, deg/s (datasheet: ±20 deg/s): the gyro bias of a
 board nobody calibrated is anywhere within it."""
-
-
-def _calibrated_drift(data: ImuData, qs: QuaternionFilterSettings) -> DriftSmootherSettings:
-    """The smoother's drift smoother with the prior of the gyro's scale and cross-axis errors
-    at what a calibration leaves when one was applied — the tilt anchors' (``qs``, from
-    :func:`_after_tempcal`: the calibration's own matrix 1σ, else
-    ``level_gyro_scale_calibrated_sigma``) — instead of the datasheet's tolerances, which
-    took up tilt drift that is the z bias's; the accelerometer's direction error a state at
-    the anchors' calibrated 1σ, and the quasi-static nodes' scale free down to 0.1
-    (docs: imucal.algo.attitude.drift_smoother's module docstring, the figures there)."""
-    from imucal.io.calibration_file import CALIBRATION_APPLIED
-
-    if CALIBRATION_APPLIED not in data.notes:
-        return DEFAULT_DRIFT
-    return replace(DEFAULT_DRIFT, gyro_scale_sigma=qs.level_gyro_scale_sigma,
-                   gyro_cross_axis_sigma=qs.level_gyro_cross_axis_sigma,
-                   accel_tilt_sigma_rad=qs.level_accel_tilt_sigma_rad,
-                   quasi_static_scale_min=0.1)
 
 
 def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]

@@ -55,25 +55,6 @@ takes a hover yawing at 2 deg/s for a rest (simulated flight seed 49, 111.9–11
 mrad/s off), which held against the still start's rest bent the bias by a temperature
 coefficient 25× the datasheet's bound (z 35 mrad/s off at the end, yaw drift 114.3°; 0.54°
 without it; its distance 27.9 against the still start's 26.0 with both, 1.3 once it is gone).
-
-After a calibration (fuse, :func:`imucal.analysis.fuse._calibrated_drift`) the priors are
-what the calibration leaves, as the quaternion filter's tilt anchors take them: S's from the
-calibration's own matrix 1σ (none at all for an exact one), the accelerometer's direction
-error a state (``accel_tilt_sigma_rad``) and the quasi-static nodes' scale free below 1
-(``quasi_static_scale_min``); with the datasheet's S the scale states took up tilt drift that
-was the z bias's, whose σ then grew to 0.7–1.1 mrad/s over a simulated flight. Simulated
-flight seeds 0–19 (tuned on), yaw ≤ offline VQF's 13 → 14/20, summed 39.1° → 32.0°
-(quaternion 36.5°); 20–51 (held out) 22 → 26/32, 57.3° → 46.7° (quaternion 57.0°), with the
-temperature coefficient's prior σ the bound/√3 (:mod:`imucal.algo.attitude.smoother`).
-Tried on seeds 0–19 and not kept (with the bound itself as the temperature coefficient's
-σ, before it was bound/√3; with it the kept priors give 12/20, 32.5°): S from the
-calibration alone (12/20, 36.6°: seed 9
-0.37° → 4.90°, its vertical temperature coefficient overshot); the nodes' floor at the
-anchors' 0.65 mrad (14/20, 36.9°; 20/32, 56.3° held out); the scale free below 1 alone
-(14/20, 36.3°); never abstaining on the constants (abstain_ratio 1.01: 13/20, 37.6°; with
-S from the calibration 11/20, 39.7°); a rate constant in frame I as three more states (the
-Earth's, 7.3e-5 rad/s prior: 12/20, 34.6° against 32.5° without); the accelerometer's error
-state without the scale below 1 (12/20, 34.6°).
 """
 
 from __future__ import annotations
@@ -157,21 +138,6 @@ class DriftSmootherSettings:
     """Added in quadrature to such a node's σ (each axis), rad: a calibrated accelerometer's
     residual bias, ≈ 1 mg, is a tilt error of 1 mrad that turns with the heading in frame I;
     the nodes' own scale above it is the recording's, by EM (at least 1)."""
-
-    quasi_static_scale_min: float = 1.0
-    """The smallest scale EM may put on the quasi-static nodes' variances (their batch-mean
-    σ with the floor). 1: the floor stands for the accelerometer's direction error, which
-    the nodes do not share otherwise. With that error a state (``accel_tilt_sigma_rad``)
-    fuse takes 0.1: the simulated flights' hovers measure to 0.3–0.9 mrad (seed 12's
-    residuals) where their σ with the floor is 1.0–1.6 mrad, so at a scale of at least 1
-    they weighed a third of what they hold of the z bias."""
-    accel_tilt_sigma_rad: float | None = None
-    """Prior 1σ of the accelerometer's direction error, per sensor axis, rad: a constant
-    error in the sensor frame (a residual offset or misalignment) that frame I turns with
-    the sensor's heading and pose, so that it is not taken for drift; three more constants,
-    H = ph·R_i at each node (a quasi-static node's R_i at its middle), abstaining as the
-    others do. None: none (the floor alone). fuse takes the tilt anchors' after a
-    calibration (``level_accel_tilt_calibrated_sigma_rad``, 1 mrad)."""
 
     def __post_init__(self) -> None:
         if self.step_s is not None and not self.step_s > 0:
@@ -612,21 +578,13 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         d_temp = TemperatureOffset(temp, max(1, int(5 * rate_hz)))
     rw = s.rate_random_walk ** 2
     # the constant parameters p: k (3, with a temperature), then the scale matrix S (9, row-major)
-    # S only when its prior allows it (a calibration's exact matrix: 1σ 0), each σ kept
-    # above a floor that leaves the whitened abstention defined
-    use_s = s.scale and max(s.gyro_scale_sigma, s.gyro_cross_axis_sigma) > 0
     prior_p = ([tempco_sigma] * 3 if use_t else []) + (
-        [max(s.gyro_scale_sigma if i == j else s.gyro_cross_axis_sigma, 1e-6)
-         for i in range(3) for j in range(3)] if use_s else [])
-    use_e = s.accel_tilt_sigma_rad is not None and s.accel_tilt_sigma_rad > 0
-    i_e = 6 + len(prior_p) if use_e else None
-    if use_e:
-        assert s.accel_tilt_sigma_rad is not None
-        prior_p += [s.accel_tilt_sigma_rad] * 3
+        [s.gyro_scale_sigma if i == j else s.gyro_cross_axis_sigma
+         for i in range(3) for j in range(3)] if s.scale else [])
     n_p = len(prior_p)
     ns = 6 + n_p
     i_k = 6 if use_t else None
-    i_s = 6 + (3 if use_t else 0) if use_s else None
+    i_s = 6 + (3 if use_t else 0) if s.scale else None
     step = 3.0 * tau_s if s.step_s is None else s.step_s
     m = max(1, int(round(step * rate_hz)))
     if s.turn_margin_s > 0 and leave_out.any():
@@ -668,7 +626,6 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     tn = t[nodes]
     qs_nodes = np.searchsorted(nodes, [(a + z - 1) // 2 for a, z in qs_runs]).astype(int)
     qs_starts = np.array([a for a, _ in qs_runs], np.int64)
-    qs_mids = np.array([(a + z - 1) // 2 for a, z in qs_runs], np.int64)
     rest_nodes = sorted(rest_parts)
     # the low-pass of the samples clear of turns (normalised convolution, _lowpass_i): a node
     # measures where at least half its low-pass is such samples, its σ² the recording's over
@@ -703,9 +660,7 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     for _ in range(s.iterations):
         u, sums, q_starts = (_pass_whole if whole else _pass_blocks)(
             w_rows, accel, t, rate_hz, tau_s, ~clean, d_temp if i_k is not None else None,
-            i_s is not None, nodes, np.concatenate([qs_starts, nodes, qs_mids]))
-        q_nodes, q_mids = q_starts[len(qs_runs):len(qs_runs) + J], q_starts[len(qs_runs) + J:]
-        q_starts = q_starts[:len(qs_runs)]
+            i_s is not None, nodes, qs_starts)
         v0 = u.mean(axis=0)
         v0 /= np.linalg.norm(v0)
         e1 = np.cross(v0, [1.0, 0.0, 0.0] if abs(v0[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -752,37 +707,26 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
                 H[:, i_k:i_k + 3] = d_temp.rows(a_r, z_r)[sel - a_r].mean() * np.eye(3)
             rest_meas[jr] = (H, g.mean(axis=0), np.diag(_mean_variance(g, rate_hz,
                                                                       s.rest_block_s)))
-        # each node's H: θ's, and with use_e the direction error's, ph·R_i (the quasi-static
-        # nodes' R_i at their middle); the measurements less the error found so far
-        h_nodes = np.zeros((J, 2, ns))
-        h_nodes[:, :, 0:3] = h_theta
-        h_qs = np.zeros((len(qs_runs), 2, ns))
-        h_qs[:, :, 0:3] = h_theta
-        if i_e is not None:
-            h_nodes[:, :, i_e:i_e + 3] = np.einsum("ij,njk->nik", ph, quat.to_matrix(q_nodes))
-            h_qs[:, :, i_e:i_e + 3] = np.einsum("ij,njk->nik", ph, quat.to_matrix(q_mids))
-            e_lin = p_lin[i_e - 6:i_e - 3]
-            y_acc = y_acc - np.einsum("nik,k->ni", h_nodes[:, :, i_e:i_e + 3], e_lin)
-            qs_meas = [(ys - h_qs[i, :, i_e:i_e + 3] @ e_lin, rs)
-                       for i, (ys, rs) in enumerate(qs_meas)]
+        h_acc = np.zeros((2, ns))
+        h_acc[:, 0:3] = h_theta
         x0 = np.zeros(ns)
         x0[6:] = -p_lin
         while True:  # rests that the rest of the recording contradicts are dropped
             for _em in range(s.em_iterations):
                 meas: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
                 for j in range(J):
-                    at_j = [(h_nodes[j], y_acc[j],
-                             sig_a ** 2 * acc_var[j] / u_acc[j] * np.eye(2))] if acc_ok[j] else []
+                    at_j = [(h_acc, y_acc[j], sig_a ** 2 * acc_var[j] / u_acc[j] * np.eye(2))] \
+                        if acc_ok[j] else []
                     if j in rest_meas:
                         at_j.append(rest_meas[j])
                     meas.append(at_j)
                 for i, (js, (ys, rs)) in enumerate(zip(qs_nodes.tolist(), qs_meas, strict=True)):
-                    meas[js].append((h_qs[i], ys, np.diag(rs * scale_qs / u_qs[i])))
+                    meas[js].append((h_acc, ys, np.diag(rs * scale_qs / u_qs[i])))
                 xs, Ps = rts_compiled(F, Q, x0, P0, meas)
                 ok = np.flatnonzero(acc_ok)
                 if len(ok) >= 3:  # EM: σ² = E[|y − Hx|²]/2 over the smoothed distribution
-                    e = y_acc[ok] - np.einsum("nij,nj->ni", h_nodes[ok], xs[ok])
-                    tr = np.einsum("nij,njk,nik->n", h_nodes[ok], Ps[ok], h_nodes[ok])
+                    e = y_acc[ok] - xs[ok, 0:3] @ h_theta.T
+                    tr = np.einsum("ij,njk,ik->n", h_theta, Ps[ok, 0:3, 0:3], h_theta)
                     r2 = (np.sum(e * e, axis=1) + tr) / acc_var[ok]
                     if s.accel_dof is not None:  # E-step of the scale mixture, then σ² given it
                         u_acc[ok] = (s.accel_dof + 2.0) / (s.accel_dof + r2 / sig_a ** 2)
@@ -791,12 +735,12 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
                     r2q = np.empty(len(qs_meas))
                     for i, (js, (ys, rs)) in enumerate(zip(qs_nodes.tolist(), qs_meas,
                                                            strict=True)):
-                        e = ys - h_qs[i] @ xs[js]
-                        tr2 = np.einsum("ij,jk,ik->i", h_qs[i], Ps[js], h_qs[i])
+                        e = ys - h_theta @ xs[js, 0:3]
+                        tr2 = np.einsum("ij,jk,ik->i", h_theta, Ps[js, 0:3, 0:3], h_theta)
                         r2q[i] = float(np.sum((e * e + tr2) / rs))
                     if s.accel_dof is not None:
                         u_qs = (s.accel_dof + 2.0) / (s.accel_dof + r2q / scale_qs)
-                    scale_qs = max(s.quasi_static_scale_min, float(np.mean(u_qs * r2q)) / 2.0)
+                    scale_qs = max(1.0, float(np.mean(u_qs * r2q)) / 2.0)
             worst = _worst_rest(rest_nodes, rest_meas, xs, Ps, s.rest_gate)
             if worst is None:
                 break

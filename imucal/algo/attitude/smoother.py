@@ -292,13 +292,9 @@ def _offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: f
         assert bias is not None
         guess = np.median(bias, axis=0)
     del bias, sigma  # not held while the drift smoother runs (memory, issue 19 item 5)
-    # the temperature coefficient's prior σ: uniform within the datasheet's bound (σ =
-    # bound/√3), as the quaternion filter's; it was the bound itself. Simulated flight seeds
-    # 0–19: yaw ≤ offline VQF's 13 → 13/20, summed 39.1° → 38.9° alone; with fuse's
-    # calibrated drift priors 12 → 14/20, 32.5° → 32.0°
     tr = drift_trajectory(gyro, accel, t, rate_hz, guess, rest, turns, s.tau_s,
                           np.full(3, math.radians(qs.bias_sigma_init_dps)),
-                          math.radians(qs.bias_tempco_dps_per_c) / math.sqrt(3.0), temp, s.drift)
+                          math.radians(qs.bias_tempco_dps_per_c), temp, s.drift)
     return tr, None, turns, tr.scale
 
 
