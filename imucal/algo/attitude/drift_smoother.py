@@ -55,6 +55,25 @@ takes a hover yawing at 2 deg/s for a rest (simulated flight seed 49, 111.9–11
 mrad/s off), which held against the still start's rest bent the bias by a temperature
 coefficient 25× the datasheet's bound (z 35 mrad/s off at the end, yaw drift 114.3°; 0.54°
 without it; its distance 27.9 against the still start's 26.0 with both, 1.3 once it is gone).
+
+Tried for the simulated flights' heading and not kept (issue 13; yaw drift, flight seeds 0–19
+tuned on and 20–51 held out; before: 13/20 and 22/32 at or below offline VQF's, summed 39.1°
+and 57.3°, the quaternion filter 36.5° and 57.0°). After a calibration, the priors from what
+it leaves, as the quaternion filter's tilt anchors take them: S's from the calibration's
+matrix 1σ (none for the bench's exact one), the accelerometer's direction error as three
+constant states (1σ 1 mrad, H = ph·R_i at each node), the quasi-static nodes' EM scale free
+down to 0.1 (their σ with the floor, 1.0–1.6 mrad, is 2–3× their residuals) and the
+temperature coefficient's σ the bound/√3: flights 14/20, 32.0° and 26/32, 46.7° — but the
+simulated drones (seeds 0–11, 1.5 g) 71.0° → 94.1° (seeds 4, 5: 4.2° → 8.0°, 4.0° → 17.1°).
+The flights' gain is S gone; the drones (mean rates of 2–4 deg/s) lose it, though S is fitted
+there at 1–1.5 % where the truth is exact: S stands in for something the model lacks, open.
+S at 0.5 % with the other three: drones 76.4°, flights 12/20, 38.0°; S the datasheet's with
+the other three: drones 71.3°, flights 13/20, 38.8°; S's diagonal only, 1 % (drones 0–5):
+56.3° against 44.1°. On flights 0–19 alone (with S the datasheet's unless said): the
+quasi-static floor at the anchors' 0.65 mrad 14/20, 36.9° (held out 20/32, 56.3°); the scale
+free below 1 alone 14/20, 36.3°; never abstaining on the constants (abstain_ratio 1.01)
+13/20, 37.6°; a rate constant in frame I as three more states (the Earth's, 7.3e-5 rad/s)
+on top of the calibrated priors 12/20, 34.6° against 32.5° without.
 """
 
 from __future__ import annotations
