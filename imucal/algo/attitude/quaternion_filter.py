@@ -312,11 +312,11 @@ class QuaternionFilterSettings:
 DEFAULT_QUATERNION = QuaternionFilterSettings()
 METHOD_QUATERNION = QuaternionFilterSettings(level_acc_mps2=0.1, turn_horizontal=True)
 """The `quaternion` method's settings (imucal fuse, the live attitude): the defaults with the
-tilt anchors and the turn's horizontal test on (DEFAULT_QUATERNION, which the smoother's
-passes start from, has them off). On the simulated flights (seeds 0–5 and 12–51, not the
-held-out 6–11): yaw ≤ VQF's on 37/46 against 32/46 without, the summed yaw 86.9° against
-98.7° (VQF 134.7°); the drones unchanged (their turning hovers are not steady enough to
-anchor).
+tilt anchors and the turn's horizontal test on (DEFAULT_QUATERNION has them off; the
+smoother's passes take the horizontal test, SmootherSettings.bias, but no anchors). On the
+simulated flights (seeds 0–5 and 12–51, not the held-out 6–11): yaw ≤ VQF's on 37/46 against
+32/46 without, the summed yaw 86.9° against 98.7° (VQF 134.7°); the drones unchanged (their
+turning hovers are not steady enough to anchor).
 
 Where it loses to VQF (flight seeds 0–51, as measured when this was written: 2, 3, 6, 12,
 24, 32, 38, 46, 48, 50; with the calibration's own gyro matrix σ and the anchors' measured
