@@ -72,8 +72,10 @@ the other three: drones 71.3°, flights 13/20, 38.8°; S's diagonal only, 1 % (d
 56.3° against 44.1°. On flights 0–19 alone (with S the datasheet's unless said): the
 quasi-static floor at the anchors' 0.65 mrad 14/20, 36.9° (held out 20/32, 56.3°); the scale
 free below 1 alone 14/20, 36.3°; never abstaining on the constants (abstain_ratio 1.01)
-13/20, 37.6°; a rate constant in frame I as three more states (the Earth's, 7.3e-5 rad/s)
-on top of the calibrated priors 12/20, 34.6° against 32.5° without.
+13/20, 37.6°; abstaining sooner, so that S keeps zero where it is weakly determined
+(abstain_ratio 0.2, the rest as kept) 13/20, 39.9°; a rate constant in frame I as three
+more states (the Earth's, 7.3e-5 rad/s) on top of the calibrated priors 12/20, 34.6° against
+32.5° without.
 """
 
 from __future__ import annotations
