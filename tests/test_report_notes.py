@@ -97,3 +97,38 @@ def test_an_unresolved_noise_term_is_its_upper_bound_in_the_report(tmp_path):
     assert any(n.startswith("accelerometer_random_walk: an upper bound") for n in k["notes"])
     assert f"≤ {k['accelerometer_random_walk']:.3e} m/s³/√Hz" in html
     assert "≤ : an upper bound" in html
+
+
+def test_fuse_and_sweep_warnings_name_their_options_as_those_commands(tmp_path):
+    """Finding T11-3: the report printed fuse's and sweep's warnings as they are, their fixes
+    naming options `report` does not take: "… or compensation --form vector" and "widen the
+    grid (--gains)" (`imucal report … --form vector`: "No such option: --form"). Now each such
+    warning says whose option it is and how to run it; --method, which report takes, stays."""
+    from imucal.analysis.report_plan import options_of
+    from imucal.sim.simulator import SimSettings, simulate
+
+    path = tmp_path / "fl4.mcap"
+    simulate(SimSettings(scenario="flight", seed=4)).write(path)
+    raw = load_imu(path)
+    c = analyse(raw)
+    said = [w for f, _ in c.fused for w in f.warnings] + (c.sweep.warnings if c.sweep else [])
+    form = [w for w in said if "--form vector" in w]
+    assert form and all(
+        f"(the option named is imucal fuse's: `imucal fuse {raw.shown} --method "
+        "compensation --form vector`)" in w for w in form), form
+    grid = options_of("sweep", "the best value is the grid's first (0.740741): the optimum may "
+                      "lie beyond it; widen the grid (--gains)", raw)
+    assert grid.endswith(f"(the option named is imucal sweep's: `imucal sweep {raw.shown} "
+                         "--gains …`)"), grid
+    assert options_of("fuse", "use --method quaternion", raw) == "use --method quaternion"
+
+
+def test_the_options_report_takes_are_those_it_lists():
+    """options_of passes the options report takes itself (REPORT_OPTIONS): the same set as
+    `imucal report --help` lists."""
+    import re
+
+    from imucal.analysis.report_plan import REPORT_OPTIONS
+
+    shown = set(re.findall(r"--[a-z][a-z0-9-]*", run_here("report", "--help").stdout))
+    assert shown - {"--help"} == REPORT_OPTIONS

@@ -148,6 +148,7 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
             reference_given or raw.log_info is not None)):
         step("attitude")
         r = fuse(data, fuse_settings(method) if method is not None else DEFAULT_FUSE)
+        r.warnings[:] = [options_of("fuse", w, raw) for w in r.warnings]
         content.fused.append((r, inclination_rmse_deg(r.q, q_true) if q_true is not None
                               else None))
     if content.fused and q_true is not None and not table_only and content.fused[0][0].method in (
@@ -156,6 +157,8 @@ def analyse(raw: ImuData, *, info: dict | None = None, calibration: Calibration 
 
         step("gain sweep")
         content.sweep = sweep(data, content.fused[0][0].method, None, q_true)
+        content.sweep.warnings[:] = [options_of("sweep", w, raw)
+                                     for w in content.sweep.warnings]
     return content
 
 
@@ -171,20 +174,36 @@ def _drift_refusal(why: str, raw: ImuData) -> str:
     return f"imucal drift refuses this recording{where}: {options_of('drift', why, raw)}"
 
 
+REPORT_OPTIONS = frozenset({"--output", "--attitude", "--method", "--reference", "--summary",
+                            "--gravity", "--latitude", "--height", "--force", "--calibration",
+                            "--accel-unit", "--gyro-unit", "--accel-range",
+                            "--gyro-range", "--topic", "--imu"})
+"""Options ``imucal report`` takes itself, which another command's words may name as they are
+(``--method quaternion``); :func:`options_of` attributes the others to that command."""
+
+
 def options_of(command: str, why: str, data: ImuData) -> str:
-    """Another command's refusal as a report note: the options its fix names (``--window``,
-    ``--min-poses``) are that command's, which ``report`` does not take, so the note says so
-    and how to run it (tester10's T10-5: "give --window 29 or less" under `report`, which
-    has no --window)."""
+    """Another command's refusal or warning as a report note: the options its fix names
+    (``--window``, ``--min-poses``, sweep's ``--gains``, fuse's ``--form``) are that command's,
+    which ``report`` does not take (:data:`REPORT_OPTIONS`), so the note says so and how to
+    run it (tester10's T10-5: "give --window 29 or less" under `report`, which has no
+    --window; tester11's T11-3: "widen the grid (--gains)", "compensation --form vector")."""
     import re
     import shlex
 
-    opts = list(dict.fromkeys(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", why)))
+    opts = [o for o in dict.fromkeys(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", why))
+            if o not in REPORT_OPTIONS]
     if not opts:
         return why
+    # an option some other command takes (sweep's warnings repeat fuse's input warnings)
+    command, use = OPTION_USE.get(opts[0], (command, " ".join(opts) + " …")) \
+        if len(opts) == 1 else (command, " ".join(opts) + " …")
     which = "the option named is" if len(opts) == 1 else "the options named are"
-    return (f"{why} ({which} imucal {command}'s: `imucal {command} "
-            f"{shlex.quote(data.shown)} {' '.join(opts)} …`)")
+    return f"{why} ({which} imucal {command}'s: `imucal {command} {shlex.quote(data.shown)} {use}`)"
+
+
+OPTION_USE = {"--form": ("fuse", "--method compensation --form vector")}
+"""Options of one command another's words name, and how that command takes them."""
 
 
 def still_fraction_of_counts(counts: SessionCounts) -> float:
