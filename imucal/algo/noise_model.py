@@ -18,8 +18,8 @@ per two octaves spanned), and the parameter count is charged ln(independent esti
 inflates the covariance (JᵀWJ)⁻¹ from which each kept term's confidence interval comes, but the
 white noise's: its variance takes the points' correlation itself — that of white noise's
 overlapping estimates, computed (:func:`white_correlation`) — in the sandwich A⁻¹(JᵀRJ)A⁻¹
-(A = JᵀWJ), scaled by the fit's χ² per degree of freedom under R where above 1 (a curve the
-model does not follow is known less well than its scatter says).
+(A = JᵀWJ) — the estimator's own spread measured on simulated truth, without the χ² factor
+it once had (:func:`_white_variance`).
 Past a low-pass (τ_min > 0) the chosen model is refitted with the band-limit nuisance (below)
 always in and of either sign, so that N does not jump with whether the criterion took it
 (finding T9-15: interval and value, :func:`_with_band_limit`).
@@ -425,17 +425,10 @@ def fit_noise(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray,
             cov[np.ix_(keep, keep)] = kappa * a_inv
             if keep[_W]:
                 # the white noise's variance with the τ points' correlation (white noise's,
-                # computed) in place of κ, scaled by the fit's χ² per degree of freedom under
-                # it where the model misses the curve (finding T9-15)
-                corr = white_correlation(t)
+                # computed) in place of κ (finding T9-15); no misfit factor: see
+                # _white_variance
                 w = int(np.count_nonzero(keep[:_W]))
-                sandwich = a_inv @ (jk.T @ corr @ jk) @ a_inv
-                m_fit = basis @ theta[:6]
-                if corr_s is not None and theta[_G] > 0:
-                    m_fit = m_fit + theta[_G] * gauss_markov_avar(t, corr_s)
-                r = (var - m_fit) / m_fit * np.sqrt(nu / 2)
-                misfit = float(r @ np.linalg.solve(corr, r)) / max(len(t) - jk.shape[1], 1)
-                cov[_W, _W] = sandwich[w, w] * max(1.0, misfit)
+                cov[_W, _W] = _white_variance(jk, a_inv, t)[w, w]
         except np.linalg.LinAlgError:
             pass
     keep[_D] = theta[_D] > 0
@@ -505,6 +498,29 @@ def white_correlation(tau: np.ndarray) -> np.ndarray:
                       axis=2)
     d = np.sqrt(np.diag(integral))
     return integral / d[:, None] / d[None, :]
+
+
+def _white_variance(jw: np.ndarray, a_inv: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The covariance of θ (the kept columns of the weighted design ``jw``, A⁻¹ = (JᵀJ)⁻¹)
+    with the τ points' correlation that of white noise's overlapping estimates
+    (:func:`white_correlation`): the sandwich A⁻¹(JᵀRJ)A⁻¹ — what the white term's interval
+    takes. Against the simulator's truth (still sessions at 100 Hz, DLPF_CFG 3) the 68 %
+    interval holds the true density on 0.677 ± 0.011 of 1,800 axes of 300 s (seeds
+    1000–1299; (N̂² − N²)/σ of standard deviation 1.03) and 0.678 ± 0.011 of 1,800 of 60 s
+    (2100–2399; 95 %: 0.947 ± 0.005); on 1,200 s (600 axes, 5000–5099) 0.650 ± 0.019, the
+    gyro's 0.63 ± 0.027 (its random walk's τ points are more correlated than R says).
+
+    It was scaled by the fit's χ² per degree of freedom under R where above 1 (a curve the
+    model misses known less well), which is no test of the fit: on curves the model follows
+    exactly (white noise through the DLPF) that χ² averages 1.21, not 1 — 1.07 of it because
+    the fit weighs the points by their own variance, not by R⁻¹ (the residuals of that fit
+    are not the generalised least squares' that n − p counts), the rest from R and the
+    degrees of freedom being those of long white records — and on random-walk-dominated ones
+    0.87 (their τ points are more correlated than white noise's). max(1, ·) then widened
+    white-dominated intervals by ≈ 12 % (300 s: accel 0.728, gyro 0.687 ± 0.016; finding
+    T9-15's 'too wide on synthetic noise') and left random-walk-dominated ones as they were."""
+    corr = white_correlation(t)
+    return a_inv @ (jw.T @ corr @ jw) @ a_inv
 
 
 def _with_band_limit(basis: np.ndarray, var: np.ndarray, nu: np.ndarray, theta: np.ndarray,
