@@ -14,7 +14,13 @@ from imucal._memory import release
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits
 from imucal.io.imu_data import ImuData, session_timebase
-from imucal.io.load import SESSION_TOPICS, check_options_apply, load_imu, reads_as_session
+from imucal.io.load import (
+    SESSION_TOPICS,
+    check_options_apply,
+    drop_dead_stretches,
+    load_imu,
+    reads_as_session,
+)
 from imucal.io.output import check_input_file
 from imucal.logs import log_kind
 from imucal.logs.common import SourceSelection
@@ -53,6 +59,11 @@ def describe(path: str | Path, units: CsvUnits | None = None,
             # also what other readers check; the ground truth only counted (has_truth, its
             # channel's messages, lost_messages), its values never decoded (T7-8, 56 B a sample)
             session = read_session(path, check_blocks=True, truth=False)
+        # a sensor that stopped measuring part-way: its samples left out as the loader leaves
+        # them out (counted as dropped), said in "notes" (finding T11-6)
+        session, dead = drop_dead_stretches(session)
+        if dead:
+            session = replace(session, notes=[*session.notes, *dead])
         if session.samples == 0:
             info = _session_info(path, session)
             # the same keys as a session with samples (docs/conventions.md §3), all empty

@@ -110,10 +110,6 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
         data.path = str(path)
         if session.samples == 0:
             raise ImucalError(no_samples_reason(session, path))
-        if session.config.source != "sim":  # (a noise-free simulation holds its poses still)
-            dead = dead_stretch_error(data)
-            if dead is not None:
-                raise ImucalError(f"{path}: {dead}")
         return _enough(data, path), session
     if kind != "csv":
         try:
@@ -213,6 +209,8 @@ def _read_session_checked(path: Path, truth: bool) -> tuple[Session, list[str]]:
     from imucal.errors import reissue_developer_warnings
 
     found = [str(w.message) for w in reissue_developer_warnings(caught)]
+    session, dead = drop_dead_stretches(session, path.name)  # before the doubts: live samples
+    found.extend(dead)
     for doubt in (dead_sensor_doubt(session), config_doubt(session)):
         if doubt is not None:
             found.append(f"{path.name}: {doubt}")
@@ -377,29 +375,51 @@ sensor's noise leaves six axes alone for two samples running; a hung I2C bus or 
 with the logger writing on does (all zero, or the last values read)."""
 
 
-def dead_stretch(accel, gyro, t) -> tuple[int, int] | None:
-    """The longest run of samples [i, j) each of which repeats sample i's six values exactly,
-    when it holds :data:`DEAD_STRETCH_ROWS` samples and spans :data:`DEAD_STRETCH_S`, and is
-    not the whole recording (that is :func:`dead_sensors`'); None otherwise."""
+def dead_stretches(accel, gyro, t) -> list[tuple[int, int]]:
+    """Every run of samples [i, j) each of which repeats sample i's six values exactly, when it
+    holds :data:`DEAD_STRETCH_ROWS` samples and spans :data:`DEAD_STRETCH_S` (``t`` s; None:
+    the samples alone decide), and is not the whole recording (that is :func:`dead_sensors`');
+    in order. ``accel``/``gyro`` N×3 of any type compared exactly (SI values or raw counts)."""
     import numpy as np
 
-    n = len(t)
+    n = len(accel)
     if n < DEAD_STRETCH_ROWS:
-        return None
+        return []
     same = np.zeros(n + 1, np.int8)  # 1 B per sample; the comparisons a block at a time
     for a in range(1, n, 1 << 20):
         b = min(n, a + (1 << 20))
         same[a:b] = (accel[a:b] == accel[a - 1:b - 1]).all(axis=1) & \
             (gyro[a:b] == gyro[a - 1:b - 1]).all(axis=1)
     edges = np.flatnonzero(np.diff(same))  # runs of repeats: [edges[2k], edges[2k + 1])
-    if not len(edges):
-        return None
-    starts, stops = edges[0::2], edges[1::2]
-    k = int(np.argmax(stops - starts))
-    i, j = int(starts[k]), int(stops[k]) + 1  # the sample repeated, and the run after it
-    if j - i < DEAD_STRETCH_ROWS or t[j - 1] - t[i] < DEAD_STRETCH_S or (i == 0 and j == n):
-        return None
-    return i, j
+    out = []
+    for start, stop in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
+        i, j = start, stop + 1  # the sample repeated, and the run after it
+        if j - i < DEAD_STRETCH_ROWS or (i == 0 and j == n) or \
+                (t is not None and t[j - 1] - t[i] < DEAD_STRETCH_S):
+            continue
+        out.append((i, j))
+    return out
+
+
+def dead_stretch(accel, gyro, t) -> tuple[int, int] | None:
+    """The longest of :func:`dead_stretches`, None when there is none."""
+    found = dead_stretches(accel, gyro, t)
+    return max(found, key=lambda r: r[1] - r[0]) if found else None
+
+
+def _stretch_words(values, i: int, j: int, t, n: int, unit: str, offset: int = 0) -> str:
+    """What a :func:`dead_stretch` [i, j) of ``n`` samples read (``values``: sample i's six),
+    where (``t`` s; ``unit`` "line" or "sample", numbered from ``offset``) and for how long."""
+    def at(k: int) -> str:
+        return f"t = {t[k]:.3f} s ({unit} {k + offset:,})"
+
+    what = "0 on every axis" if not values.any() else \
+        "the values " + ", ".join(f"{v:.4g}" for v in values)
+    span = f"from {at(i)} to the end" if j == n else f"from {at(i)} to {at(j - 1)}"
+    return (f"the accelerometer and gyro read {what} on all {j - i:,} samples {span}, "
+            f"{t[j - 1] - t[i]:.1f} s: the sensor stopped measuring there (a hung I2C bus or a "
+            "brown-out, the logger writing on; no sensor's noise leaves six axes alone for two "
+            "samples)")
 
 
 def dead_stretch_error(data: ImuData, line_offset: int | None = None) -> str | None:
@@ -411,21 +431,57 @@ def dead_stretch_error(data: ImuData, line_offset: int | None = None) -> str | N
     if found is None:
         return None
     i, j = found
-    t, n = data.t, data.n
+    words = _stretch_words(np.r_[data.accel[i], data.gyro[i]], i, j, data.t, data.n,
+                           "line" if line_offset is not None else "sample", line_offset or 0)
+    return f"{words} — cut those samples out and give the rest: nothing in them is a measurement"
 
-    def at(k: int) -> str:
-        return f"t = {t[k]:.3f} s ({'line' if line_offset is not None else 'sample'} " \
-               f"{k + (line_offset or 0):,})"
 
-    values = np.r_[data.accel[i], data.gyro[i]]
-    what = "0 on every axis" if not values.any() else \
-        "the values " + ", ".join(f"{v:.4g}" for v in values)
-    span = f"from {at(i)} to the end" if j == n else f"from {at(i)} to {at(j - 1)}"
-    return (f"the accelerometer and gyro read {what} on all {j - i:,} samples {span}, "
-            f"{t[j - 1] - t[i]:.1f} s: the sensor stopped measuring there (a hung I2C bus or a "
-            "brown-out, the logger writing on; no sensor's noise leaves six axes alone for two "
-            "samples) — cut those samples out and give the rest: nothing in them is a "
-            "measurement")
+def drop_dead_stretches(session: Session, name: str = "") -> tuple[Session, list[str]]:
+    """A captured session without its :func:`dead_stretches` (on its raw counts, timed by its
+    time base), and a warning naming each, prefixed ``name: ``: every stretch's samples are left
+    out as the samples of a damaged chunk are (finding T11-6; docs/conventions.md §3.1) — one
+    inside the recording is a gap of the counter, one at its start or end is counted in
+    ``lost_before`` / ``lost_after`` — so the rest is read and nothing in them reaches an
+    analysis. A simulated session (whose noise-free poses may hold still counts) is kept whole,
+    as is one without a stretch (the session itself, not a copy)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    n = session.samples
+    if session.config.source == "sim" or n < DEAD_STRETCH_ROWS:
+        return session, []
+    accel, gyro = session.raw[:, 0:3], session.raw[:, 4:7]
+    if not dead_stretches(accel, gyro, None):  # the usual case: no fit of the time base
+        return session, []
+    t = session_timebase(session).t
+    found = dead_stretches(accel, gyro, t)
+    if not found:
+        return session, []
+    keep = np.ones(n, bool)
+    said = []
+    cfg = session.config
+    scale = np.r_[[cfg.accel_scale] * 3, [cfg.gyro_scale] * 3]
+    for i, j in found:
+        keep[i:j] = False
+        values = session.raw[i, [0, 1, 2, 4, 5, 6]] * scale
+        left = ("left out as lost at the end" if j == n else
+                "left out as lost at the start" if i == 0 else
+                "left out as a gap")
+        said.append(f"{name + ': ' if name else ''}"
+                    f"{_stretch_words(values, i, j, t, n, 'sample')}: those {j - i:,} samples "
+                    f"are {left}, the rest read (nothing in them is a measurement)")
+    lost_before = found[0][1] if found[0][0] == 0 else 0
+    lost_after = n - found[-1][0] if found[-1][1] == n else 0
+    kept = np.flatnonzero(keep)
+    m = len(kept)
+    restarts = sorted({int(np.searchsorted(kept, r)) for r in session.restarts} - {0, m})
+    per_sample = {k: getattr(session, k)[keep] for k in
+                  ("raw", "counter", "device_time_us", "log_time_ns")
+                  if len(getattr(session, k)) == n}
+    return replace(session, **per_sample, restarts=[r for r in restarts if 0 < r < m],
+                   lost_before=session.lost_before + lost_before,
+                   lost_after=session.lost_after + lost_after), said
 
 
 def config_doubt(session: Session) -> str | None:
