@@ -2,7 +2,9 @@
 stretch, all six axes repeat one sample's values exactly (0 after a brown-out, the last values
 read on a hung I2C bus, the logger writing on). Read without a word before: fuse wrote an
 attitude through 167° of roll for the dead half and drift's accelerometer mean was half of
-gravity. Now refused in one line naming the stretch (docs/conventions.md §3.1)."""
+gravity. Now named in one line: a CSV refused (the user cuts the lines), a captured
+session read without the stretch's samples, dropped as a gap or as lost at an end
+(docs/conventions.md §3.1)."""
 
 from __future__ import annotations
 
@@ -157,3 +159,21 @@ def test_a_simulated_session_is_kept_whole(tmp_path):
     data = load_imu(path)
     assert data.n == session.samples and data.dropped == 0
     assert not any("stopped measuring" in w for w in data.load_warnings)
+
+
+def test_a_session_whose_sensor_starts_dead_loses_the_start(tmp_path):
+    """Registers reading 0 for the first 1,000 samples, then measuring: the 1,000 are lost
+    before the first sample (no gap can show them), the rest read from sample 1,000 on."""
+    session = read_session(STATIC)
+    raw = session.raw.copy()
+    raw[:1000, COLS] = 0
+    path = tmp_path / "start.mcap"
+    write_session(path, dataclasses.replace(
+        session, raw=raw, truth=None,
+        config=dataclasses.replace(session.config, source="serial")))
+    data = load_imu(path)
+    assert data.n == session.samples - 1000 and data.lost_before == 1000
+    assert not len(data.gaps)
+    np.testing.assert_array_equal(data.accel, raw[1000:, 0:3] * session.config.accel_scale)
+    assert any("(sample 0) to t = " in w and "(sample 999)" in w and "lost at the start" in w
+               for w in data.load_warnings)
