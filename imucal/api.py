@@ -215,11 +215,12 @@ def _refuse_rate_mismatch(data: ImuData) -> None:
     rolls −57…51°)."""
     import numpy as np
 
+    from imucal.algo.median import median
     from imucal.errors import ImucalError
 
     if len(data.t) < 3 or not (data.rate_hz and np.isfinite(data.rate_hz)):
         return
-    step = float(np.median(np.diff(data.t)))
+    step = float(median(np.diff(data.t)))  # np.median's value without importing numpy.ma
     if not step > 0:
         return
     ratio = (1.0 / step) / data.rate_hz
