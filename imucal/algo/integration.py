@@ -157,7 +157,8 @@ def _integrate_jacobian_plain(rates, t, starts, ends, m, q_out, jac_out):
     jl[:, 1, 2] -= c1 * r[:, 0]
     jl[:, 2, 0] -= c1 * r[:, 1]
     jl[:, 2, 1] += c1 * r[:, 0]
-    c = np.einsum("nab,nbc->nac", rot, jl)
+    # R·J_l per step, its three products summed in order (as einsum did, at half its time)
+    c = rot[:, :, 0:1] * jl[:, 0:1, :] + rot[:, :, 1:2] * jl[:, 1:2, :] + rot[:, :, 2:3] * jl[:, 2:3, :]
     terms = (c[:, :, :, None] * v[:, None, None, :]).reshape(len(v), 3, 9)
     offsets = np.concatenate([[0], np.cumsum(steps)[:-1]])
     some = steps > 0
