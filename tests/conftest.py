@@ -339,6 +339,17 @@ def run_in_process(capsys, *args) -> tuple[int, str, str]:
     return code, out, err
 
 
+
+def static_csv_rows(tmp_path_factory, n: int):
+    """The first ``n`` rows of sample_logs/static.mcap exported as the SI CSV (a numpy array)
+    and its header line: the still recording that CSV tests damage row by row."""
+    import numpy as np
+
+    path = tmp_path_factory.mktemp("static_csv") / "static.csv"
+    run_here("export", ROOT / "sample_logs" / "static.mcap", "-o", path)
+    header = path.read_text().split("\n", 1)[0]
+    return np.loadtxt(path, delimiter=",", skiprows=1)[:n], header
+
 def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
     assert proc.returncode != 0, proc.stdout
     assert "Traceback" not in proc.stderr, proc.stderr

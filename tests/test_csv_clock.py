@@ -9,17 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, assert_one_line_error, run_here
+from conftest import ROOT, assert_one_line_error, run_here, static_csv_rows
 
 STATIC = ROOT / "sample_logs" / "static.mcap"
 
 
 @pytest.fixture(scope="module")
 def rows(tmp_path_factory) -> tuple[np.ndarray, str]:
-    path = tmp_path_factory.mktemp("clk") / "static.csv"
-    run_here("export", STATIC, "-o", path)
-    header = path.read_text().split("\n", 1)[0]
-    return np.loadtxt(path, delimiter=",", skiprows=1)[:2000], header
+    return static_csv_rows(tmp_path_factory, 2000)
 
 
 def _write(path: Path, data: np.ndarray, header: str, tfmt: str = "%.6f") -> Path:

@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ROOT, assert_one_line_error, run_here
+from conftest import ROOT, assert_one_line_error, run_here, static_csv_rows
 
 from imucal.io.imu_data import from_session
 from imucal.io.load import DEAD_STRETCH_ROWS, dead_stretch, load_imu
@@ -25,10 +25,7 @@ STATIC = ROOT / "sample_logs" / "static.mcap"
 
 @pytest.fixture(scope="module")
 def rows(tmp_path_factory) -> tuple[np.ndarray, str]:
-    path = tmp_path_factory.mktemp("dead") / "static.csv"
-    run_here("export", STATIC, "-o", path)
-    header = path.read_text().split("\n", 1)[0]
-    return np.loadtxt(path, delimiter=",", skiprows=1)[:3000], header
+    return static_csv_rows(tmp_path_factory, 3000)
 
 
 def _write(path, data, header):
