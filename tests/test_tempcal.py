@@ -524,6 +524,10 @@ def test_ardupilot_tclr_learning_records(tmp_path):
     out = tmp_path / "c.json"
     proc = run_here("tempcal", log, "--tclr", "-o", out, "--ardupilot", tmp_path / "a.parm")
     assert "TCLR" in proc.stdout + proc.stderr
+    # the source named as every command that reads a log names it (docs/flight-logs.md)
+    assert "source: ArduPilot DataFlash:TCLR[0]" in proc.stdout
+    js = json.loads(run_here("tempcal", log, "--tclr", "--json").stdout)
+    assert js["log_source"] == "ArduPilot DataFlash:TCLR[0]"
     cal = read_calibration(out)
     lo, hi = cal.temperature.valid_range_c
     assert lo == pytest.approx(15.0) and hi == pytest.approx(45.0)

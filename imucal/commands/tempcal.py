@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from imucal.commands.common import (
@@ -136,6 +137,7 @@ def tempcal_cmd(
                               "with --calibration; drop one")
     if tclr:
         from imucal.analysis.tempcal import tempcal_from_bins
+        from imucal.logs.dataflash import FORMAT as DATAFLASH
         from imucal.logs.tclr import read_tclr
 
         inst, a, g = read_tclr(session, imu)
@@ -145,10 +147,12 @@ def tempcal_cmd(
         log_accel_id = log_gyro_id = None
         data = None  # the TCLR records are the input: no samples loaded
         log_imu: int | None = inst
+        tclr_source: str | None = f"{DATAFLASH}:TCLR[{inst}]"
     else:
         data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, imu=imu,
                           topic=topic, truth=False)
         result = tempcal(data, settings, static, static_json)
+        tclr_source = None
         log_accel_id, log_gyro_id = px4_device_ids(data)
         log_imu = _ardupilot_instance(data)
     px4_accel_id = log_accel_id if px4_accel_id is None else px4_accel_id
@@ -187,15 +191,18 @@ def tempcal_cmd(
 
             obj["truth_max_error"] = {**result.truth, "units": TEMPERATURE_UNITS}
         # "warnings": what stderr said (the input's, then the fit's; the file keeps the fit's)
-        print_json(with_load_warnings({**obj, "warnings": list(result.warnings)}, data))
+        out = with_load_warnings({**obj, "warnings": list(result.warnings)}, data)
+        if tclr_source is not None:  # the log's learning records, not an IMU's samples
+            out["log_source"] = tclr_source
+        print_json(out)
         return
-    _print(result, data)
+    _print(result, data, tclr_source)
     written = [str(p) for p in (output, ardupilot, px4) if p is not None]
     if written:
         console.print(f"[green]wrote[/] {', '.join(written)}")
 
 
-def _print(r, data) -> None:
+def _print(r, data, tclr_source: str | None = None) -> None:
     lo, hi = r.valid_range_c
     rate = "" if math.isnan(r.rise_rate_c_per_min) else \
         f"{r.rise_rate_c_per_min:+.2f} °C/min on average, "
@@ -204,6 +211,9 @@ def _print(r, data) -> None:
                   f"samples in {r.gyro.bins.temp_c.size} bins of {r.settings.bin_width_c:g} °C; "
                   f"correction relative to {r.reference_temperature_c:.2f} °C"
                   + (" (the input calibration's temperature)" if r.static is not None else ""))
+    if tclr_source is not None:
+        console.print(escape(f"  source: {tclr_source} (the log's temperature-learning records "
+                             "of that IMU, not its samples)"))
     print_log_source(data)
     sp = r.spread()
     t = Table(title="bias against temperature", title_justify="left")

@@ -61,6 +61,9 @@ PARAMETERS = ("INS_RAW_LOG_OPT", "INS_LOG_BAT_OPT", "INS_LOG_BAT_MASK", "INS_LOG
               "INS_ACC2SCAL_Y", "INS_ACC2SCAL_Z", "INS_ACC3SCAL_X", "INS_ACC3SCAL_Y",
               "INS_ACC3SCAL_Z", "INS_TCAL1_ENABLE", "INS_TCAL2_ENABLE", "INS_TCAL3_ENABLE")
 
+FORMAT = "ArduPilot DataFlash"
+"""The format's name in a source's words (``ArduPilot DataFlash:IMU2[1]``) and in `info`."""
+
 
 
 def _untrimmed(q_vehicle: np.ndarray, trim_x_rad: float, trim_y_rad: float) -> np.ndarray:
@@ -731,7 +734,7 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
                 temp = np.interp(t, tt, vv)
                 src.temperature = True
                 notes.append(f"temperature from {imu.label}, interpolated onto the samples")
-    meta = {"format": "ArduPilot DataFlash", "source": src.label}
+    meta = {"format": FORMAT, "source": src.label}
     msg = recs.get("MSG")
     if msg is not None and "Message" in msg and msg["Message"].dtype.kind == "S" and \
             len(msg["Message"]):
@@ -812,7 +815,7 @@ def _read(recs: _Records, name: str, sel: SourceSelection, notes: list[str],
                      f"{math.degrees(trim[1]):.2f}°) taken out: the reference is the board's "
                      "attitude, as the IMU sees it")
     return LogImu(t_s=t, accel=frd_to_sensor(a), gyro=frd_to_sensor(g), temp=temp, source=src,
-                  sources=sources, format="ArduPilot DataFlash", frame=FRD_FRAME_NOTE,
+                  sources=sources, format=FORMAT, frame=FRD_FRAME_NOTE,
                   time_base="ArduPilot TimeUS, µs since boot", attitude_t_s=att_t,
                   attitude_q=att_q, attitude_topic=att_topic, metadata=meta, notes=notes, warnings=warns,
                   topics=topics)
