@@ -193,8 +193,7 @@ class Scan:
                         if mid in self.subs and self.sizes.get(mid, size) == size and \
                                 2 <= size <= 10000 and self._chains(data, pos + 3 + size, end):
                             self.break_topic = (*self.subs[mid], kind)
-                    if last >= 0 and last + 3 + (data[last] | data[last + 1] << 8) == pos:
-                        self.straddling.append((last, data[last + 3] | data[last + 4] << 8))
+                    self._note_straddling(data, last, pos)
                     self._later_breaks(data, pos, end)
                     break
                 body = pos + 3
@@ -242,8 +241,13 @@ class Scan:
                 pos += 3 + size
             if pos + 3 > end:
                 return
-            if last >= 0 and last + 3 + (data[last] | data[last + 1] << 8) == pos:
-                self.straddling.append((last, data[last + 3] | data[last + 4] << 8))
+            self._note_straddling(data, last, pos)
+
+    def _note_straddling(self, data, last: int, pos: int) -> None:
+        """Note the data message at ``last`` (-1: none) in :attr:`straddling` when it ends at
+        ``pos``, where the message sequence breaks."""
+        if last >= 0 and last + 3 + (data[last] | data[last + 1] << 8) == pos:
+            self.straddling.append((last, data[last + 3] | data[last + 4] << 8))
 
     def _data_message(self, data, pos: int, kind: int, size: int) -> tuple[str, int] | None:
         """The subscription of a data message whose type byte is damaged (one bit from 'D'):
