@@ -479,7 +479,7 @@ def drop_dead_stretches(session: Session, name: str = "") -> tuple[Session, list
     per_sample = {k: getattr(session, k)[keep] for k in
                   ("raw", "counter", "device_time_us", "log_time_ns")
                   if len(getattr(session, k)) == n}
-    return replace(session, **per_sample, restarts=[r for r in restarts if 0 < r < m],
+    return replace(session, **per_sample, restarts=restarts,
                    lost_before=session.lost_before + lost_before,
                    lost_after=session.lost_after + lost_after), said
 
