@@ -51,7 +51,7 @@ from imucal.algo.attitude.quaternion_filter import (
     filter_blocks,
     run_quaternion_filter,
 )
-from imucal.algo.attitude.smoother import SmootherSettings, smooth
+from imucal.algo.attitude.smoother import DEFAULT_SMOOTHER, SmootherSettings, smooth
 from imucal.algo.attitude.tilt import initial_attitude, start_in_motion, tilt_quaternion
 from imucal.algo.attitude.vqf_wrapper import (
     VQF_BIAS_FORGETTING_S,
@@ -513,7 +513,7 @@ def _fuse(data: ImuData, s: FuseSettings, plain_rows: int,
     rest_sigma = np.zeros(3)
     b_rest, g_rest, b_first = _rest_bias(data, notes, rest_sigma)
     settings = SmootherSettings(tau_s=s.tau_s, bias=_after_tempcal(
-        data, replace(SmootherSettings().bias, gravity_mps2=g_rest), notes))
+        data, replace(DEFAULT_SMOOTHER.bias, gravity_mps2=g_rest), notes))
     holes = smoother_holes(t, fs, SMOOTH_FILL_PIECES * s.tau_s)
     temp = data.temp
     if holes is None:
