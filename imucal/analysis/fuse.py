@@ -11,7 +11,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from imucal import mpu6050
+from imucal import filter_settings, mpu6050
 from imucal._numba import plain_below
 from imucal.algo import block_sum
 from imucal.algo import quaternion as quat
@@ -47,7 +47,6 @@ from imucal.algo.attitude.quaternion_filter import (
     METHOD_QUATERNION,
     QuaternionFilterResult,
     QuaternionFilterSettings,
-    calibrated_anchors,
     filter_blocks,
     run_quaternion_filter,
 )
@@ -84,6 +83,7 @@ from imucal.analysis.fuse_settings import (
 )
 from imucal.analysis.gyro_range_check import gyro_range_warning
 from imucal.errors import ImucalError
+from imucal.filter_settings import CalibrationApplied, after_calibration
 from imucal.io.imu_data import ImuData
 
 YAW_NOTE = ("yaw comes from the gyro alone (6 axes have no heading reference) and drifts; "
@@ -840,35 +840,19 @@ def quaternion_settings(data: ImuData, tau_s: float = METHOD_QUATERNION.tau_s,
                         ) -> QuaternionFilterSettings:
     """The `quaternion` method's filter settings for ``data``'s samples: METHOD_QUATERNION at
     ``tau_s`` and ``gravity_mps2``, its tilt anchors and bias temperature bound as the
-    calibration applied to them leaves them (:func:`_after_tempcal`; ``notes`` gets what it
-    says). ``fuse --method quaternion`` and the live attitude
-    (:meth:`imucal.live.attitude.LiveAttitude.for_data`) both take theirs from here, so that
-    the two agree on calibrated samples too (docs/live-view.md)."""
-    return _after_tempcal(data, replace(METHOD_QUATERNION, tau_s=tau_s,
-                                        gravity_mps2=gravity_mps2),
-                          [] if notes is None else notes)
+    calibration applied to them leaves them (:func:`imucal.filter_settings.after_calibration`;
+    ``notes`` gets what it says). The live attitude takes its settings from the same module
+    (:meth:`imucal.live.attitude.LiveAttitude.for_data`, ``for_calibration``), so that the two
+    agree on calibrated samples too (docs/live-view.md)."""
+    return filter_settings.quaternion_settings(CalibrationApplied.of(data), tau_s, gravity_mps2,
+                                               [] if notes is None else notes)
 
 
 def _after_tempcal(data: ImuData, qs: QuaternionFilterSettings, notes: list[str]
                    ) -> QuaternionFilterSettings:
-    """``qs`` with the tilt anchors' gyro matrix and accelerometer direction errors narrowed
-    to a calibration's residual when one was applied (finding T9-12) — the gyro's from the
-    calibration's own matrix 1σ when it gives one (``data.gyro_matrix_sigma``), else the
-    fixed ``level_gyro_scale_calibrated_sigma`` — and the bound of the
-    bias's temperature coefficient narrowed to what a
-    temperature model leaves (``bias_tempco_tempcal_dps_per_c``) when the calibration's model
-    corrected every sample within its valid range (docs/temperature-calibration.md); as given
-    otherwise (no model, or samples outside its range, where it is clamped)."""
-    from imucal.io.calibration_file import CALIBRATION_APPLIED, TEMPERATURE_MODEL_APPLIED
-
-    if CALIBRATION_APPLIED in data.notes:  # the tilt anchors' sensor errors: what is left
-        qs = calibrated_anchors(qs, data.gyro_matrix_sigma)
-    if TEMPERATURE_MODEL_APPLIED not in data.notes or data.temp is None:
-        return qs
-    notes.append(f"temperature model applied: the gyro's remaining temperature coefficient "
-                 f"is taken within ±{qs.bias_tempco_tempcal_dps_per_c:g} deg/s/°C (the "
-                 f"datasheet's ±{qs.bias_tempco_dps_per_c:g} without one)")
-    return replace(qs, bias_tempco_dps_per_c=qs.bias_tempco_tempcal_dps_per_c)
+    """``qs`` as the calibration applied to ``data`` leaves it
+    (:func:`imucal.filter_settings.after_calibration`)."""
+    return after_calibration(qs, CalibrationApplied.of(data), notes)
 
 
 def _rest_bias(data: ImuData, notes: list[str], rest_sigma: np.ndarray

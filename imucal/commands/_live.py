@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -15,6 +16,36 @@ LiveHost = Annotated[str, typer.Option(
     "--live-host", help="Address the live view listens on. The default is this machine only; "
     "0.0.0.0 lets anyone on the network watch (read only, no password).",
     rich_help_panel="Live view")]
+
+
+LiveCalibrationPath = Annotated[Path | None, typer.Option(
+    "--calibration", help="With --live: show the samples and the attitude corrected by this "
+    "calibration file (from `imucal calibrate -o` or `imucal tempcal -o`), as `imucal fuse "
+    "--calibration` corrects them; the recording stays the raw counts.", show_default=False,
+    rich_help_panel="Live view")]
+
+
+def calibration(path: Path | None, live: bool, command: str, temp=None, name: str = "",
+                rate_hz: float | None = None, recorded: bool = False):
+    """The calibration ``--calibration`` names, read and checked as `fuse --calibration` reads
+    it (the same one-line refusals), before any device is opened or view served; None without
+    one. Refused without --live: it changes only the live view (``command``: capture or
+    replay, for the message). ``temp``, ``name``, ``rate_hz``, ``recorded``: a replay's
+    recording (:func:`imucal.live.calibration.live_calibration`); its warnings are printed."""
+    from imucal.errors import ImucalError
+
+    if path is None:
+        return None
+    if not live:
+        raise ImucalError(f"--calibration applies to the live view only (a {command} records "
+                          "the raw counts either way): add --live, or drop --calibration and "
+                          "apply it afterwards (`imucal fuse SESSION --calibration FILE`)")
+    from imucal.live.calibration import live_calibration
+
+    cal = live_calibration(path, temp, name, rate_hz, recorded)
+    for w in cal.warnings:
+        warn(w)
+    return cal
 
 
 def settings(host: str, port: int):

@@ -78,6 +78,7 @@ def capture_cmd(
                                        rich_help_panel="Live view")] = False,
     live_port: _live.LivePort = 8765,
     live_host: _live.LiveHost = "127.0.0.1",
+    calibration: _live.LiveCalibrationPath = None,
     force: Annotated[bool, typer.Option(
         "--force", help="Replace an existing recording at -o (the old file stays until the new "
         "one is complete).")] = False,
@@ -86,7 +87,9 @@ def capture_cmd(
 
     Ctrl-C (or SIGTERM) stops and closes a valid file; the file is flushed every second, so a
     crash or power cut loses at most one second, and an unplugged cable ends the capture with
-    a valid file. Dropped samples are counted from the device's sample counter."""
+    a valid file. Dropped samples are counted from the device's sample counter. With --live
+    --calibration the live view shows the samples and the attitude calibrated; the file holds
+    the raw counts either way."""
     from imucal import mpu6050
     from imucal.device import capture as cap
     from imucal.device.sources import (
@@ -146,6 +149,8 @@ def capture_cmd(
     from imucal.io.output import check_output_folders
 
     check_output_folders({"-o": output})  # before the device is opened; never created
+    # read and checked as fuse --calibration reads it, before the device is opened
+    live_cal = _live.calibration(calibration, live, "capture")
     live_settings = _live.settings(live_host, live_port) if live else None
     target, held = output, None
     if output.exists():  # --force: record beside it, replace it only when the new one is done
@@ -182,7 +187,7 @@ def capture_cmd(
         view = None if live_settings is None else _live.start(
             src.config, live_settings,
             poses_planned=None if guided_name in (None, "warm-up") else 6 if guided_name == "six-position"
-            else poses)
+            else poses, calibration=live_cal)
     except BaseException:
         src.close()
         raise

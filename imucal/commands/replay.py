@@ -24,13 +24,16 @@ def replay_cmd(
                                        "subscribes (default), or at once.")] = True,
     live_port: _live.LivePort = 8765,
     live_host: _live.LiveHost = "127.0.0.1",
+    calibration: _live.LiveCalibrationPath = None,
 ) -> None:
     """Replay a recorded session into the live view, with the channels of `capture --live`.
 
     The samples go out as they fall due on the device clock (divided by --speed), carrying the
-    recording's own times; a simulated session also shows its true attitude. Ctrl-C stops."""
+    recording's own times; a simulated session also shows its true attitude. With
+    --calibration the SI samples and the attitude are the calibrated ones, the attitude that
+    of `imucal fuse --method quaternion --calibration` on the same recording. Ctrl-C stops."""
     from imucal.io.load import is_session_file
-    from imucal.live.replay import replay
+    from imucal.live.replay import attitude_clock, replay
     from imucal.session.reader import read_session
 
     if not live:
@@ -60,9 +63,20 @@ def replay_cmd(
     s = read_session(session)
     if s.samples == 0:
         raise ImucalError(f"{session} holds no samples: nothing to replay")
+    t_att, rate = attitude_clock(s)  # fuse's sample instants and rate for the recording
+    cal = None
+    if calibration is not None:
+        from imucal.io.imu_data import temperature_values
+        from imucal.session.model import without_temperature
+
+        temp = None if without_temperature(s.metadata) else temperature_values(s.raw)
+        cal = _live.calibration(calibration, live, "replay", temp, session.name, rate,
+                                recorded=True)
+        del temp
     live_settings = _live.settings(live_host, live_port)
     view = _live.start(s.config, live_settings, mode="replay", speed=speed,
-                       total_samples=s.samples, with_truth=s.truth is not None)
+                       total_samples=s.samples, with_truth=s.truth is not None,
+                       calibration=cal, attitude_rate_hz=rate)
     stopping = {"flag": False}
 
     def on_signal(signum, frame):
@@ -70,7 +84,7 @@ def replay_cmd(
 
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
-        st = _run(view, s, speed, wait, stopping, replay)
+        st = _run(view, s, speed, wait, stopping, replay, t_att)
     except KeyboardInterrupt:
         raise Interrupted(f"{session} is unchanged (a replay writes nothing)") from None
     finally:
@@ -82,7 +96,7 @@ def replay_cmd(
                   f"{speed:g}× real time")
 
 
-def _run(view, s, speed: float, wait: bool, stopping: dict, replay):
+def _run(view, s, speed: float, wait: bool, stopping: dict, replay, t_att=None):
     """Wait for a viewer (unless not ``wait``), then replay the session into the view."""
     if wait:
         console.print("waiting for a viewer to subscribe: connect Foxglove to the URL and open "
@@ -90,7 +104,7 @@ def _run(view, s, speed: float, wait: bool, stopping: dict, replay):
                       "docs/foxglove-layout.json has them all); --no-wait starts at once, "
                       "Ctrl-C stops …")
         view.wait_for_viewer(stop=lambda: stopping["flag"])
-    return replay(s, view, speed, stop=lambda: stopping["flag"])
+    return replay(s, view, speed, stop=lambda: stopping["flag"], attitude_t_s=t_att)
 
 
 def register(app) -> None:

@@ -565,18 +565,36 @@ sample within its valid range (else its note is :func:`temperature_warning`'s)."
 
 def apply_calibration(data: ImuData, cal: Calibration) -> ImuData:
     """A copy of ``data`` with the calibration applied to both sensors, the temperature model
-    (when the file has one) per sample from the sample's temperature."""
+    (when the file has one) per sample from the sample's temperature
+    (:func:`calibrated_samples`)."""
     notes = [*data.notes, CALIBRATION_APPLIED]
-    temp = data.temp if cal.temperature is not None else None
-    if temp is not None and not np.any(np.isfinite(temp)):
-        temp = None
     if cal.temperature is not None:
         w = temperature_warning(data, cal)
         notes.append(w if w else TEMPERATURE_MODEL_APPLIED)
-    if temp is not None and cal.temperature is not None and not np.all(np.isfinite(temp)):
+    accel, gyro = calibrated_samples(cal, data.accel, data.gyro, data.temp)
+    return replace(data, accel=accel, gyro=gyro, notes=notes,
+                   gyro_matrix_sigma=gyro_matrix_sigma(cal))
+
+
+def calibrated_samples(cal: Calibration, accel: np.ndarray, gyro: np.ndarray,
+                       temp: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The calibration applied to samples (N×3 m/s², N×3 rad/s, N temperatures °C or None):
+    the correction `--calibration` makes (:func:`apply_calibration` on a whole recording, the
+    live view of `capture`/`replay --live --calibration` a chunk at a time, the same
+    numbers). The temperature model, when the file has one, per sample from its temperature
+    (clamped to the model's valid range); samples without one are taken at the reference
+    temperature, and none of them having one leaves the model out (the static part only)."""
+    if cal.temperature is None or temp is None or not np.any(np.isfinite(temp)):
+        temp = None
+    elif not np.all(np.isfinite(temp)):
         temp = np.where(np.isfinite(temp), temp, cal.temperature.reference_temperature_c)
+    return cal.apply_accel(accel, temp), cal.apply_gyro(gyro, temp)
+
+
+def gyro_matrix_sigma(cal: Calibration) -> np.ndarray | None:
+    """The calibration's gyro matrix 1σ (3×3): the file's ``gyro.matrix_sigma``, else its
+    details' (made here), else None (a bias-only gyro fit)."""
     sigma = cal.gyro_matrix_sigma
     if sigma is None and cal.details is not None and cal.details.gyro_matrix_sigma is not None:
         sigma = np.asarray(cal.details.gyro_matrix_sigma, float).reshape(3, 3)
-    return replace(data, accel=cal.apply_accel(data.accel, temp),
-                   gyro=cal.apply_gyro(data.gyro, temp), notes=notes, gyro_matrix_sigma=sigma)
+    return sigma

@@ -10,8 +10,8 @@ gives, sample for sample, the attitude ``imucal fuse --method quaternion`` gives
 recording: the same start attitude (mean tilt of the first 0.5 s), the same initial alignment
 (``still_start``: when the first second is still, its mean gyro reading and σ start the bias),
 the same temperature term of the bias estimate, and on calibrated samples the same tilt
-anchors (:meth:`LiveAttitude.for_data` takes fuse's settings for the data,
-analysis/fuse.py ``quaternion_settings``). tests/test_live.py keeps the two equal. It holds
+anchors (:meth:`LiveAttitude.for_data` and ``for_calibration`` take their settings where fuse
+does, imucal/filter_settings.py). tests/test_live.py keeps the two equal. It holds
 back the first second to find that start, as the offline method does, and emits those
 attitudes once it has them.
 """
@@ -35,6 +35,7 @@ from imucal.algo.attitude.quaternion_filter import (
     temperature_offset_chunk,
 )
 from imucal.algo.attitude.tilt import initial_attitude
+from imucal.filter_settings import NONE_APPLIED, CalibrationApplied, quaternion_settings
 
 if TYPE_CHECKING:
     from imucal.io.imu_data import ImuData
@@ -80,13 +81,19 @@ class LiveAttitude:
     def for_data(cls, data: ImuData, align_s: float = 1.0) -> LiveAttitude:
         """The live filter for samples such as ``data``'s (an ImuData, a calibration applied
         to it or not), at ``data.rate_hz``: the settings ``fuse --method quaternion`` takes for
-        them (:func:`imucal.analysis.fuse.quaternion_settings`: after a calibration, the tilt
-        anchors' remaining sensor errors are the calibration's, its gyro matrix 1σ among
-        them, and a temperature model narrows the bias's temperature bound), the one place
-        that decides them."""
-        from imucal.analysis.fuse import quaternion_settings
+        them (:func:`imucal.filter_settings.quaternion_settings` of what its notes say: after a
+        calibration, the tilt anchors' remaining sensor errors are the calibration's, its gyro
+        matrix 1σ among them, and a temperature model narrows the bias's temperature bound),
+        the one place that decides them."""
+        return cls.for_calibration(data.rate_hz, CalibrationApplied.of(data), align_s)
 
-        return cls(data.rate_hz, quaternion_settings(data), align_s)
+    @classmethod
+    def for_calibration(cls, rate_hz: float, applied: CalibrationApplied = NONE_APPLIED,
+                        align_s: float = 1.0) -> LiveAttitude:
+        """The live filter at ``rate_hz`` for samples a calibration left as ``applied`` says
+        (the live view's, which corrects each chunk as it comes), with the settings
+        ``fuse --method quaternion`` takes for such samples (:meth:`for_data`)."""
+        return cls(rate_hz, quaternion_settings(applied), align_s)
 
     def update(self, gyro: np.ndarray, accel: np.ndarray, t: np.ndarray,
                temp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,23 @@ class _Slice:
     raw: np.ndarray
     counter: np.ndarray
     device_time_us: np.ndarray
+    temperature: bool = True
+
+
+def attitude_clock(session: Session):
+    """The sample instants (s) and the rate (Hz) the live attitude of a replay takes: the
+    recording's fitted time base (:func:`imucal.io.imu_data.session_timebase`) and its rate,
+    as `imucal fuse` takes them for the same recording (``from_session``), so that the
+    replayed attitude is fuse's sample for sample (docs/live-view.md); the configured rate
+    when the fit gives none."""
+    import math
+
+    from imucal.io.imu_data import session_timebase
+
+    tb = session_timebase(session)
+    cfg_rate = float(session.config.rate_hz or 0.0)
+    rate = 1.0 / tb.period_s if tb.period_s and math.isfinite(tb.period_s) else cfg_rate
+    return tb.t, float(rate)
 
 
 MAX_GAP_S = 1.0
@@ -36,23 +53,24 @@ def schedule_s(device_time_us: np.ndarray) -> np.ndarray:
 
 def replay(session: Session, view, speed: float = 1.0, stop: Callable[[], bool] = lambda: False,
            chunk_s: float = 0.01,
-           on_update: Callable[[CaptureStats], None] | None = None) -> CaptureStats:
+           on_update: Callable[[CaptureStats], None] | None = None,
+           attitude_t_s: np.ndarray | None = None) -> CaptureStats:
     """Send ``session``'s samples to ``view`` (a :class:`~imucal.live.server.LiveView`) as they
     fall due on the device clock divided by ``speed`` (:func:`schedule_s`), about every
     ``chunk_s`` seconds. The messages carry the recording's own times (its first host time plus
-    the device clock), so the plots show the recording's time axis. Returns the statistics as a
-    capture's."""
+    the device clock), so the plots show the recording's time axis. ``attitude_t_s``: the
+    samples' instants for the live attitude (:func:`attitude_clock`; None: its own, which it
+    computes). Returns the statistics as a capture's."""
     if not speed > 0 or not np.isfinite(speed):
         raise ImucalError(f"--speed must be a positive number (× real time), not {speed}")
     n = session.samples
     if n == 0:
         raise ImucalError(f"{session.path} holds no samples: nothing to replay")
     cfg = session.config
+    t_att = attitude_clock(session)[0] if attitude_t_s is None else attitude_t_s
     dev = session.device_time_us.astype(np.int64)
     if session.restarts:  # the device clock begins again: the runs joined on the host's
-        from imucal.io.imu_data import session_timebase
-
-        dev = np.round(session_timebase(session).t * 1e6).astype(np.int64)  # (docs/session-format.md)
+        dev = np.round(t_att * 1e6).astype(np.int64)  # (docs/session-format.md)
     time_ns = int(session.log_time_ns[0]) + (dev - dev[0]) * 1000
     t_dev = schedule_s(dev)
     device_s = (dev - dev[0]) * 1e-6
@@ -65,6 +83,9 @@ def replay(session: Session, view, speed: float = 1.0, stop: Callable[[], bool] 
 
         truth_q = from_session(session).truth_q
     pose_ends = np.sort([p.stop_counter for p in session.poses])
+    from imucal.session.model import without_temperature
+
+    temperature = not without_temperature(session.metadata)
     window = max(10, int(cfg.rate_hz or 100))
     st = CaptureStats()
     t0 = time.monotonic()
@@ -90,8 +111,9 @@ def replay(session: Session, view, speed: float = 1.0, stop: Callable[[], bool] 
             st.still = len(recent) >= window // 2 and still(recent, cfg)
             st.poses = int(np.searchsorted(pose_ends, int(session.counter[j - 1]), side="right"))
             view.offer(_Slice(session.raw[i:j], session.counter[i:j],
-                              session.device_time_us[i:j]), st, time_ns=time_ns[i:j],
-                       truth_q=None if truth_q is None else truth_q[i:j])
+                              session.device_time_us[i:j], temperature), st,
+                       time_ns=time_ns[i:j], truth_q=None if truth_q is None else truth_q[i:j],
+                       t_s=t_att[i:j])
             if on_update is not None:
                 on_update(st)
             i = j

@@ -25,8 +25,10 @@ import numpy as np
 
 from imucal import mpu6050
 from imucal.errors import ImucalError
+from imucal.filter_settings import NONE_APPLIED
 from imucal.live import messages as lm
 from imucal.live.attitude import LiveAttitude
+from imucal.live.calibration import LiveCalibration
 from imucal.live.settings import DEFAULT_LIVE, LiveSettings
 from imucal.session import schema as ss
 from imucal.session.model import SensorConfig
@@ -57,6 +59,11 @@ class _Item:
     """The samples' times, or the host time of the last one (the others are placed back by
     the device clock when the view gets to them)."""
     truth_q: np.ndarray | None
+    t_s: np.ndarray | None = None
+    """The samples' instants for the attitude filter, s (a replay's: the recording's fitted
+    timebase, as `fuse` takes them); None: the device clock."""
+    temperature: bool = True
+    """The samples carry a temperature (a text sketch's six values do not)."""
 
     def times(self) -> np.ndarray:
         if isinstance(self.time_ns, np.ndarray):
@@ -108,12 +115,17 @@ class LiveView:
 
     ``mode`` is "capture" or "replay"; ``poses_planned`` the number of guided poses (if any);
     ``with_truth`` adds the simulator's true attitude (replays of simulated sessions);
-    ``speed`` and ``total_samples`` describe a replay for its status messages."""
+    ``speed`` and ``total_samples`` describe a replay for its status messages;
+    ``calibration``: the calibration applied to the SI samples and the attitude (the raw
+    samples stay the counts); ``attitude_rate_hz``: the rate the attitude filter takes (a
+    replay: the recording's fitted rate, as `fuse`; default the configured rate)."""
 
     def __init__(self, config: SensorConfig, settings: LiveSettings = DEFAULT_LIVE, *,
                  mode: str = "capture", poses_planned: int | None = None,
                  with_truth: bool = False, speed: float | None = None,
-                 total_samples: int | None = None) -> None:
+                 total_samples: int | None = None,
+                 calibration: LiveCalibration | None = None,
+                 attitude_rate_hz: float | None = None) -> None:
         settings.validate()
         try:
             import foxglove
@@ -128,7 +140,10 @@ class LiveView:
         self.speed = speed
         self.total_samples = total_samples
         rate = float(config.rate_hz) if config.rate_hz and config.rate_hz > 0 else 100.0
-        self.attitude = LiveAttitude(rate)
+        self.calibration = calibration
+        self.attitude = LiveAttitude.for_calibration(
+            attitude_rate_hz if attitude_rate_hz else rate,
+            NONE_APPLIED if calibration is None else calibration.applied)
         self.attitude.warm_up()  # compile before the first chunk waits for it
         self.queue = _BoundedQueue(max(256, int(settings.queue_s * rate)))
         self.instruction = ""
@@ -151,12 +166,16 @@ class LiveView:
         self.port = int(self.server.port)
         meta = {"rate_hz": str(config.rate_hz), "accel_range_g": str(config.accel_range_g),
                 "gyro_range_dps": str(config.gyro_range_dps), "source": config.source}
+        # which calibration the SI samples and the attitude carry ("": none, the nominal
+        # sensitivity); /imu/raw is the counts either way
+        cal_meta = {**meta, "calibration": "" if calibration is None else
+                    str(calibration.path)}
         self.raw_ch = foxglove.Channel(
             lm.RAW_TOPIC, message_encoding="cdr", context=self._ctx, metadata=meta,
             schema=foxglove.Schema(name=ss.SAMPLE_SCHEMA, encoding="ros2msg",
                                    data=ss.SAMPLE_MSGDEF.encode()))
         self.si_ch = foxglove.Channel(
-            lm.SI_TOPIC, message_encoding="cdr", context=self._ctx, metadata=meta,
+            lm.SI_TOPIC, message_encoding="cdr", context=self._ctx, metadata=cal_meta,
             schema=foxglove.Schema(name=lm.SI_SCHEMA, encoding="ros2msg",
                                    data=lm.SI_MSGDEF.encode()))
         self.tf_ch = fch.FrameTransformChannel(lm.TF_TOPIC, context=self._ctx)
@@ -195,17 +214,20 @@ class LiveView:
         return self.queue.dropped
 
     def offer(self, chunk, stats, time_ns: np.ndarray | None = None,
-              truth_q: np.ndarray | None = None) -> None:
+              truth_q: np.ndarray | None = None, t_s: np.ndarray | None = None) -> None:
         """Hand a chunk (``raw``, ``counter``, ``device_time_us``) and the capture's statistics
         to the view; returns at once and never raises. ``time_ns``: the samples' times (default:
         now for the last sample, earlier ones by the device clock). The view keeps references:
-        the caller must not change the arrays afterwards (sources hand over new ones)."""
+        the caller must not change the arrays afterwards (sources hand over new ones).
+        ``t_s``: the samples' instants for the attitude filter, s (default: the device
+        clock); a chunk's ``temperature`` False: its samples carry none."""
         try:
             if len(chunk.counter) == 0:
                 return
             self._stats = stats
             self.queue.put(_Item(chunk.raw, chunk.counter, chunk.device_time_us,
-                                 time.time_ns() if time_ns is None else time_ns, truth_q))
+                                 time.time_ns() if time_ns is None else time_ns, truth_q, t_s,
+                                 bool(getattr(chunk, "temperature", True))))
             now = time.monotonic()
             if now - self._last_run >= self._period:
                 self._last_run = now
@@ -298,6 +320,9 @@ class LiveView:
         accel = raw[:, 0:3] * cfg.accel_scale
         gyro = raw[:, 4:7] * cfg.gyro_scale
         temp = mpu6050.temperature_c(raw[:, 3].astype(np.float64))
+        if self.calibration is not None:  # fuse --calibration's correction, chunk by chunk
+            accel, gyro = self.calibration.correct(accel, gyro,
+                                                   temp if it.temperature else None)
         dev_s = np.asarray(it.device_time_us, np.float64) * 1e-6
         if self.si_ch.has_sinks():
             data = lm.si_messages(it.device_time_us, it.counter, accel, gyro, temp)
@@ -305,7 +330,7 @@ class LiveView:
             log = self._si_log
             for i, t in enumerate(t_ns.tolist()):
                 log(data[i * s:(i + 1) * s], t)
-        q, _ = self.attitude.update(gyro, accel, dev_s, temp)
+        q, _ = self.attitude.update(gyro, accel, dev_s if it.t_s is None else it.t_s, temp)
         self.published += n
         t_last = int(t_ns[-1])
         self._last = (t_last, float(dev_s[-1]), int(raw[-1, 3]))
@@ -385,10 +410,13 @@ def _merge(items: list[_Item]) -> _Item:
         return items[0]
     truth = None if any(it.truth_q is None for it in items) else \
         np.concatenate([it.truth_q for it in items])
+    t_s = None if any(it.t_s is None for it in items) else \
+        np.concatenate([it.t_s for it in items])
     return _Item(np.concatenate([it.raw for it in items]),
                  np.concatenate([it.counter for it in items]),
                  np.concatenate([it.device_time_us for it in items]),
-                 np.concatenate([it.times() for it in items]), truth)
+                 np.concatenate([it.times() for it in items]), truth, t_s,
+                 all(it.temperature for it in items))
 
 
 def _transform(q: np.ndarray, t_ns: int, child: str):
