@@ -29,7 +29,9 @@ TRUTH_FRAME = "imu_truth"
 SI_SCHEMA = "imucal_msgs/msg/ImuSI"
 SI_MSGDEF = """\
 # One MPU-6050 sample in SI units at the nominal sensitivity of the configured ranges
-# (imucal docs/conventions.md section 1): m/s^2, rad/s, degrees Celsius; sensor frame.
+# (imucal docs/conventions.md section 1), or corrected by the calibration the command was
+# given (--calibration; the channel's metadata "calibration" names it): m/s^2, rad/s,
+# degrees Celsius; sensor frame.
 uint64 device_time_us
 uint32 counter
 float64 accel_x
@@ -78,6 +80,9 @@ STATUS_SCHEMA = {
         "progress": {"type": ["number", "null"], "description": "replay: fraction sent"},
         "speed": {"type": ["number", "null"], "description": "replay: x real time"},
         "final": {"type": "boolean", "description": "the last status: the view is closing"},
+        "calibration": {"type": ["string", "null"],
+                        "description": "the calibration file the SI samples and the attitude "
+                        "are corrected by (--calibration); null: the nominal sensitivity"},
     },
 }
 

@@ -400,7 +400,9 @@ class LiveView:
                "progress": (round(samples / self.total_samples, 4)
                             if self.total_samples else None),
                "speed": self.speed,
-               "final": final}
+               "final": final,
+               "calibration": None if self.calibration is None else
+               str(self.calibration.path)}
         self.status_ch.log(lm.json_bytes(msg), log_time=t)
 
 
