@@ -125,7 +125,8 @@ def test_replay_live_calibration_shows_what_fuse_calibration_gives(flight, tmp_p
     status = json.loads(c.topic(lm.STATUS_TOPIC).payloads[-1])
     assert status["calibration"] == str(cal)
     print(f"replay --live --calibration vs fuse --calibration: {len(q_live)} attitudes, max "
-          f"|Δq| {gap:.2e} against its CSV, {exact:.2e} against its numbers; uncalibrated fuse off by up to {off.max():.2f}°")
+          f"|Δq| {gap:.2e} against its CSV, {exact:.2e} against its numbers; uncalibrated "
+          f"fuse off by up to {off.max():.2f}°")
 
 
 @pytest.mark.alone  # records in real time (conftest: alone under -n 2)
@@ -239,3 +240,23 @@ def test_a_replay_outside_the_temperature_model_is_told_and_filtered_as_fuse_doe
         assert list(live.warnings) == notes and len(notes) == (0 if in_range else 1)
     # a capture's temperatures are still to come: the model counts as applied
     assert live_calibration(narrow).applied.temperature_model
+
+
+def test_another_boards_calibration_is_warned_of_as_fuse_warns(flight, tmp_path):
+    """A calibration that leaves the still start's gyro 10 deg/s off (another board's, or an
+    old one): `replay --live --calibration` warns as `fuse --calibration` does (a warning, not a
+    refusal, as in fuse: docs/live-view.md); the right board's file is not warned of."""
+    path, good = flight
+    other = json.loads(good.read_text())
+    other["gyro"]["bias"][2] += float(np.radians(10.0))
+    wrong = tmp_path / "other_board.json"
+    wrong.write_text(json.dumps(other))
+    fused = run_cli("fuse", path, "--method", "quaternion", "--calibration", wrong)
+    assert "another board's" in fused.stderr
+    for cal, warned in ((wrong, True), (good, False)):
+        proc = run_cli("replay", path, "--live", "--live-port", "0", "--no-wait", "--speed",
+                       "50", "--calibration", cal)
+        assert ("another board's" in proc.stderr) is warned, proc.stderr
+        if warned:
+            line = next(ln for ln in proc.stderr.splitlines() if "another board's" in ln)
+            assert "after --calibration the gyro bias of the still start is still 10." in line

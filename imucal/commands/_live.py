@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from imucal._numba import on_compile
 from imucal.commands.common import console, warn
@@ -77,6 +78,13 @@ def start(config, s, **kw):
                   "WebSocket → this URL (layout: docs/foxglove-layout.json)")
     if not s.loopback:
         warn(EXPOSURE.format(host=s.host, port=view.port))
+    cal = kw.get("calibration")
+    if cal is not None:
+        kept = "the recording stays the raw counts" if kw.get("mode", "capture") == "capture" \
+            else "/imu/raw stays the recorded counts"
+        console.print(f"live view: the SI samples and the attitude corrected by "
+                      f"{escape(str(cal.path))}, as `imucal fuse --calibration` corrects them "
+                      f"({kept})")
     return view
 
 
@@ -87,3 +95,11 @@ def finish(view, recording: bool = True) -> None:
                   f"the view{tail}")
     if view.error:
         warn(f"the live view stopped publishing some data: {view.error}")
+    bias = view.attitude.start_bias
+    if view.calibration is not None and bias is not None:
+        # fuse's warning of a calibration that leaves a still board's gyro far off zero
+        from imucal.analysis.board_check import residual_bias_warning
+
+        w = residual_bias_warning(bias, "the gyro bias of the still start")
+        if w:
+            warn(f"live view: {w}")

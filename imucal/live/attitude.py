@@ -76,6 +76,9 @@ class LiveAttitude:
         self.bias_sigma = np.zeros(3)
         self.at_rest = False
         self.turning = False
+        self.start_bias: np.ndarray | None = None
+        """The mean gyro of a still start (``still_start``: the initial bias, rad/s), once the
+        filter has started; None before, or when it did not start still."""
 
     @classmethod
     def for_data(cls, data: ImuData, align_s: float = 1.0) -> LiveAttitude:
@@ -119,6 +122,7 @@ class LiveAttitude:
             start = still_start(gyro, accel, self.rate_hz, self.align_s)
             b0, b0_sigma = (np.zeros(3), None) if start is None else \
                 (start.bias_rad_s, start.sigma_rad_s)
+            self.start_bias = None if start is None else np.array(start.bias_rad_s, float)
             _init_state(gyro[0], start_accel(accel, t), self.coef, q0, np.asarray(b0, float),
                         initial_variance(self.settings, b0_sigma), b0_sigma is not None,
                         self.state)
