@@ -1,4 +1,4 @@
-"""The bias filter's settings for calibrated samples: the one place `imucal fuse` (the
+"""The quaternion filter's settings for calibrated samples: the one place `imucal fuse` (the
 `quaternion` method and the smoother's bias, analysis/fuse.py) and the live attitude
 (live/attitude.py, fed by `capture --live` and `replay --live`) take them from, so that the
 live view and `fuse --method quaternion --calibration` agree on calibrated samples

@@ -198,7 +198,7 @@ def test_live_attitude_on_calibrated_samples_equals_offline_quaternion_method(tm
     """On a simulated flight calibrated with its true errors (gyro matrix 1σ 0, the bias left
     0.3 deg/s off), the live filter made for those samples (LiveAttitude.for_data) gives what
     `imucal fuse --method quaternion` gives: the same tilt anchors, which after a calibration
-    take its residual errors (fuse's quaternion_settings, one code path). The filter with the
+    take its residual errors (imucal/filter_settings.py, one code path). The filter with the
     uncalibrated anchors, which the live attitude ran before, is measurably off that."""
     from imucal.algo import quaternion as quat
     from imucal.analysis.fuse import fuse

@@ -124,6 +124,8 @@ def test_replay_live_calibration_shows_what_fuse_calibration_gives(flight, tmp_p
     assert np.array_equal(raw["raw"], s.raw)  # the counts, uncorrected
     status = json.loads(c.topic(lm.STATUS_TOPIC).payloads[-1])
     assert status["calibration"] == str(cal)
+    meta = {ch["topic"]: ch.get("metadata", {}) for ch in c.channels.values()}
+    assert meta[lm.SI_TOPIC]["calibration"] == str(cal)
     print(f"replay --live --calibration vs fuse --calibration: {len(q_live)} attitudes, max "
           f"|Δq| {gap:.2e} against its CSV, {exact:.2e} against its numbers; uncalibrated "
           f"fuse off by up to {off.max():.2f}°")
@@ -161,6 +163,9 @@ def test_capture_live_calibration_shows_calibrated_samples_and_records_the_count
     assert np.abs(si["gyro"] - gyro).max() > np.radians(0.2)  # the bias taken off
     status = json.loads(c.topic(lm.STATUS_TOPIC).payloads[-1])
     assert status["calibration"] == str(cal) and status["final"]
+    meta = {ch["topic"]: ch.get("metadata", {}) for ch in c.channels.values()}
+    assert meta[lm.SI_TOPIC]["calibration"] == str(cal)
+    assert "calibration" not in meta[lm.RAW_TOPIC]  # the counts, whatever the calibration
 
 
 def _bad_calibrations(tmp_path, good) -> dict[str, object]:

@@ -106,7 +106,7 @@ class ImuData:
     (3×3, the calibration file's ``gyro.matrix_sigma``; zeros for a calibration with the
     simulator's true errors); None when none was applied or it gives none (a bias-only
     fit): what the quaternion filter's tilt anchors take for the gyro's remaining scale and
-    cross-axis errors (analysis/fuse.py ``_after_tempcal``)."""
+    cross-axis errors (imucal/filter_settings.py ``after_calibration``)."""
 
     @property
     def shown(self) -> str:
