@@ -525,6 +525,10 @@ def _calibrate_or_refuse(data: ImuData, settings: CalibrationSettings,
         try:
             return _calibrate(data, settings, accel_only)
         except ImucalError as exc:
+            lost = dead_poses_cause(data, settings) \
+                if any(words in str(exc) for words in _POSES_LACKING) else None
+            if lost is not None:
+                raise ImucalError(f"{exc} — {lost}") from None
             if not (settings.samples_per_pose and _POSE_COUNT_ERROR in str(exc)):
                 raise
             cause = _samples_per_pose_cause(data, settings)
@@ -536,6 +540,62 @@ def _calibrate_or_refuse(data: ImuData, settings: CalibrationSettings,
 _POSE_COUNT_ERROR = "still pose"
 """The words of every refusal for too few (or missing) still poses, which --samples-per-pose
 may have caused (:func:`_samples_per_pose_cause`)."""
+
+
+_POSES_LACKING = (_POSE_COUNT_ERROR, "not diverse enough")
+"""The words of every refusal for poses too few, missing or too alike, which the sensor's dead
+stretches may have caused (:func:`dead_poses_cause`)."""
+
+
+def _annotated(data: ImuData, settings: CalibrationSettings) -> bool:
+    """Whether calibrate takes the poses from the recording's annotations (not the detector:
+    :func:`detect_intervals`)."""
+    return settings.use_annotations and bool(data.poses)
+
+
+def dead_pose_warnings(data: ImuData, settings: CalibrationSettings, found: int) -> list[str]:
+    """What the loader's dead stretches (:attr:`ImuData.dead_stretches`: the sensor stopped
+    measuring, its samples left out) took of the poses, one warning each (``found``: the still
+    poses found): an annotated pose that lost all its samples (not among the poses: record it
+    again) or part of them (the rest used); without annotations, a stretch in which a pose
+    held then is lost or cut short (the detector cannot see a pose in samples that are not
+    there)."""
+    out = []
+    for d in data.dead_stretches:
+        if _annotated(data, settings):
+            for name, lost, total in d.poses:
+                if lost >= total:
+                    out.append(f"{name} lost all its {total:,} samples to the sensor's dead "
+                               f"stretch {d.where} (the sensor stopped measuring; left out): it "
+                               "is not among the poses — record it again")
+                else:
+                    out.append(f"{name} lost {lost:,} of its {total:,} samples to the sensor's "
+                               f"dead stretch {d.where} (the sensor stopped measuring; left "
+                               f"out): its other {total - lost:,} are used")
+        else:
+            out.append(f"the {d.samples:,} samples {d.where} were left out (the sensor stopped "
+                       "measuring there): a pose held then is lost to them, or cut short — the "
+                       f"{found} still pose(s) found lie outside them")
+    return out
+
+
+def dead_poses_cause(data: ImuData, settings: CalibrationSettings) -> str | None:
+    """The cause a refusal for too few (or missing) poses adds when dead stretches took poses
+    (:func:`dead_pose_warnings`): which, and to record them again; None when none did."""
+    stretches = data.dead_stretches
+    if not stretches:
+        return None
+    if _annotated(data, settings):
+        hit = [(name, lost, total, d) for d in stretches for name, lost, total in d.poses]
+        if not hit:
+            return None
+        names = "; ".join(f"{name} ({'all' if lost >= total else f'{lost:,} of'} its "
+                          f"{total:,} samples, {d.where})" for name, lost, total, d in hit)
+        return (f"the sensor stopped measuring during {names}: those samples are left out, "
+                f"record {'that pose' if len(hit) == 1 else 'those poses'} again")
+    where = "; ".join(f"{d.samples:,} samples {d.where}" for d in stretches)
+    return (f"the sensor stopped measuring for {sum(d.duration_s for d in stretches):.1f} s "
+            f"({where}; left out): the poses held then are lost — record them again")
 
 
 def _samples_per_pose_cause(data: ImuData, settings: CalibrationSettings) -> str | None:
@@ -571,6 +631,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
     ivs, mult, iv_source = det.intervals, det.multiplier, det.source
     if det.note:
         warnings.append(det.note)
+    warnings.extend(dead_pose_warnings(data, settings, len(ivs)))
     if settings.samples_per_pose:
         ivs = [StillInterval(iv.start, iv.start + settings.samples_per_pose,
                              data.accel[iv.start:iv.start + settings.samples_per_pose].mean(0),

@@ -32,6 +32,26 @@ class PoseSpan:
     expected_up: list[float] | None = None
 
 
+@dataclass(frozen=True)
+class DeadStretch:
+    """A stretch of samples the loader left out because the sensor stopped measuring there
+    (all six axes repeating one sample's values: imucal.io.load.dead_stretches; a captured
+    session's, a flight log's), as its warning names it."""
+
+    samples: int
+    """How many samples were left out."""
+    duration_s: float
+    at: str
+    """Where it was: "gap" (inside the recording), "start" or "end"."""
+    row: int
+    """The row of the data as loaded that follows it (the data's ``n`` at the end)."""
+    where: str
+    """Where it lay, as the warning words it (``from t = 30.001 s (sample 2,999) to …``)."""
+    warning: str
+    poses: tuple[tuple[str, int, int], ...] = ()
+    """The annotated poses it took samples of: (name, samples lost, the pose's samples)."""
+
+
 @dataclass
 class ImuData:
     """Samples in SI units, sensor frame.
@@ -101,6 +121,10 @@ class ImuData:
     """The samples (indices) at which the device restarted mid-recording (a session's
     ``restarts``): each begins a segment, after a gap in ``t`` timed by the host's clock, and
     counts no dropped sample (docs/session-format.md, "A device that restarts")."""
+    dead_stretches: list[DeadStretch] = field(default_factory=list)
+    """The stretches the loader left out because the sensor stopped measuring there (each also
+    a warning in ``load_warnings`` or the log's warnings): their samples are counted as dropped
+    (gaps, ``lost_before`` / ``lost_after``); what calibrate names a lost pose by."""
     gyro_matrix_sigma: np.ndarray | None = None
     """The 1σ of each entry of the gyro matrix of the calibration applied to these samples
     (3×3, the calibration file's ``gyro.matrix_sigma``; zeros for a calibration with the

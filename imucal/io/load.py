@@ -14,7 +14,7 @@ from imucal.algo.median import median
 from imucal.algo.timebase import Timebase, fit_timebase
 from imucal.errors import ImucalError
 from imucal.io.imu_csv import CsvUnits, read_imu_csv
-from imucal.io.imu_data import ImuData, from_session, session_timebase
+from imucal.io.imu_data import DeadStretch, ImuData, from_session, session_timebase
 from imucal.io.output import check_input_file
 from imucal.logs.common import DEFAULT_SELECTION, SourceSelection
 from imucal.session import records as mcap_records
@@ -23,6 +23,8 @@ from imucal.session.model import HOST_STAMPED, SensorConfig, Session, without_te
 from imucal.session.reader import read_session
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     import numpy as np
 
 
@@ -102,9 +104,10 @@ def load_imu_and_session(path: str | Path, units: CsvUnits | None = None,
     kind = _input_kind(path, sel)
     check_options_apply(path, kind, units)
     if kind == "session":
-        session, found = _read_session_checked(path, truth)
+        session, found, dead = _read_session_dead(path, truth)
         data = from_session(session)
         release()  # the reader's and the decoding's freed heap, before the analysis adds to it
+        data.dead_stretches = dead
         data.notes.extend(found)
         data.load_warnings.extend(found)
         data.path = str(path)
@@ -203,18 +206,26 @@ def check_options_apply(path: Path, kind: str, units: CsvUnits | None) -> None:
 def _read_session_checked(path: Path, truth: bool) -> tuple[Session, list[str]]:
     """The session (``truth`` False: without its ground truth) and its warnings: the reader's
     (damage), then the doubts about its counts (a dead sensor, a wrong range)."""
+    session, found, _ = _read_session_dead(path, truth)
+    return session, found
+
+
+def _read_session_dead(path: Path, truth: bool,
+                       ) -> tuple[Session, list[str], list[DeadStretch]]:
+    """:func:`_read_session_checked`, and the dead stretches left out (their warnings are among
+    the warnings)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         session = read_session(path, truth=truth)  # its values never decoded without it
     from imucal.errors import reissue_developer_warnings
 
     found = [str(w.message) for w in reissue_developer_warnings(caught)]
-    session, dead = drop_dead_stretches(session, path.name)  # before the doubts: live samples
-    found.extend(dead)
+    session, dead = drop_dead_session_stretches(session, path.name)  # before the doubts
+    found.extend(d.warning for d in dead)
     for doubt in (dead_sensor_doubt(session), config_doubt(session)):
         if doubt is not None:
             found.append(f"{path.name}: {doubt}")
-    return session, found
+    return session, found, dead
 
 
 @dataclass(frozen=True)
@@ -238,6 +249,8 @@ class SessionCounts:
     """The session itself, when asked to keep it (:func:`session_data`)."""
     timebase: Timebase | None = None
     """The time base ``t`` and ``rate_hz`` are of (:func:`session_data` fits it once)."""
+    dead_stretches: list[DeadStretch] | None = None
+    """The dead stretches left out (:attr:`ImuData.dead_stretches`)."""
 
 
 def load_session_counts(path: str | Path, selection: SourceSelection | None = None,
@@ -253,7 +266,7 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     if _input_kind(path, selection or DEFAULT_SELECTION) != "session":
         return None
     check_options_apply(path, "session", units)  # the CSV unit options (``units``) refused
-    session, found = _read_session_checked(path, truth=False)
+    session, found, dead = _read_session_dead(path, truth=False)
     if session.samples == 0:
         raise ImucalError(no_samples_reason(session, path))
     _check_enough(session.samples, path)
@@ -278,7 +291,7 @@ def load_session_counts(path: str | Path, selection: SourceSelection | None = No
     rate = 1.0 / tb.period_s if tb.period_s and math.isfinite(tb.period_s) else config.rate_hz
     if tb.note:  # a clock that stood still or stepped coarsely (said as from_session says it)
         found = [*found, tb.note]
-    return SessionCounts(tb.t, raw, config, temperature, found, float(rate), kept, tb)
+    return SessionCounts(tb.t, raw, config, temperature, found, float(rate), kept, tb, dead)
 
 
 def session_data(counts: SessionCounts, gyro: bool = True) -> ImuData:
@@ -289,6 +302,7 @@ def session_data(counts: SessionCounts, gyro: bool = True) -> ImuData:
     if session is None:
         raise ValueError("load_session_counts(keep_session=True) keeps the session")
     data = from_session(session, timebase=counts.timebase, gyro=gyro)  # not a second fit
+    data.dead_stretches = list(counts.dead_stretches or [])
     data.notes.extend(counts.warnings)
     data.load_warnings.extend(counts.warnings)
     return data
@@ -407,19 +421,28 @@ def dead_stretch(accel, gyro, t) -> tuple[int, int] | None:
     return max(found, key=lambda r: r[1] - r[0]) if found else None
 
 
-def _stretch_words(values, i: int, j: int, t, n: int, unit: str, offset: int = 0) -> str:
+def _stretch_words(values, i: int, j: int, t, n: int, unit: str, offset: int = 0,
+                   at: Callable[[int], str] | None = None) -> str:
     """What a :func:`dead_stretch` [i, j) of ``n`` samples read (``values``: sample i's six),
-    where (``t`` s; ``unit`` "line" or "sample", numbered from ``offset``) and for how long."""
-    def at(k: int) -> str:
-        return f"t = {t[k]:.3f} s ({unit} {k + offset:,})"
-
+    where (``t`` s; ``unit`` "line" or "sample", numbered from ``offset``; ``at``: how sample
+    k is named instead) and for how long."""
     what = "0 on every axis" if not values.any() else \
         "the values " + ", ".join(f"{v:.4g}" for v in values)
-    span = f"from {at(i)} to the end" if j == n else f"from {at(i)} to {at(j - 1)}"
-    return (f"the accelerometer and gyro read {what} on all {j - i:,} samples {span}, "
-            f"{t[j - 1] - t[i]:.1f} s: the sensor stopped measuring there (a hung I2C bus or a "
-            "brown-out, the logger writing on; no sensor's noise leaves six axes alone for two "
-            "samples)")
+    return (f"the accelerometer and gyro read {what} on all {j - i:,} samples "
+            f"{_stretch_where(i, j, t, n, unit, offset, at)}: the sensor stopped measuring "
+            "there (a hung I2C bus or a brown-out, the logger writing on; no sensor's noise "
+            "leaves six axes alone for two samples)")
+
+
+def _stretch_where(i: int, j: int, t, n: int, unit: str, offset: int = 0,
+                   at: Callable[[int], str] | None = None) -> str:
+    """``from t = … (sample …) to …, 12.3 s`` of a stretch [i, j) (:func:`_stretch_words`)."""
+    def default_at(k: int) -> str:
+        return f"t = {t[k]:.3f} s ({unit} {k + offset:,})"
+
+    name = at or default_at
+    span = f"from {name(i)} to the end" if j == n else f"from {name(i)} to {name(j - 1)}"
+    return f"{span}, {t[j - 1] - t[i]:.1f} s"
 
 
 def dead_stretch_error(data: ImuData, line_offset: int | None = None) -> str | None:
@@ -436,14 +459,53 @@ def dead_stretch_error(data: ImuData, line_offset: int | None = None) -> str | N
     return f"{words} — cut those samples out and give the rest: nothing in them is a measurement"
 
 
+def left_out_dead(found: list[tuple[int, int]], values, t, name: str = "",
+                  at: Callable[[int], str] | None = None,
+                  ) -> tuple[np.ndarray, list[DeadStretch]]:
+    """The one way a recording that no tool edits (a captured session, a flight log) is read
+    without its :func:`dead_stretches` ``found`` (finding T11-6; docs/conventions.md §3.1): the
+    samples to keep, and each stretch as a :class:`DeadStretch` with its warning, prefixed
+    ``name: ``: one inside the recording is left out as a gap, one at its start or end as lost
+    there. ``values(i)``: sample i's six values in SI (for the words); ``t``: the samples'
+    instants, s; ``at``: how sample k is named (default ``t = … s (sample k)``)."""
+    import numpy as np
+
+    n = len(t)
+    keep = np.ones(n, bool)
+    for i, j in found:
+        keep[i:j] = False
+    kept_before = np.cumsum(keep)  # rows kept up to and with each sample
+    out = []
+    for i, j in found:
+        where = "end" if j == n else "start" if i == 0 else "gap"
+        left = {"end": "left out as lost at the end", "start": "left out as lost at the start",
+                "gap": "left out as a gap"}[where]
+        warning = (f"{name + ': ' if name else ''}"
+                   f"{_stretch_words(np.asarray(values(i)), i, j, t, n, 'sample', at=at)}: "
+                   f"those {j - i:,} samples are {left}, the rest read (nothing in them is a "
+                   "measurement)")
+        out.append(DeadStretch(j - i, float(t[j - 1] - t[i]), where,
+                               int(kept_before[j - 1]), _stretch_where(i, j, t, n, "sample",
+                                                                       at=at), warning))
+    return keep, out
+
+
 def drop_dead_stretches(session: Session, name: str = "") -> tuple[Session, list[str]]:
+    """:func:`drop_dead_session_stretches`, with the stretches' warnings."""
+    session, found = drop_dead_session_stretches(session, name)
+    return session, [d.warning for d in found]
+
+
+def drop_dead_session_stretches(session: Session, name: str = "",
+                                ) -> tuple[Session, list[DeadStretch]]:
     """A captured session without its :func:`dead_stretches` (on its raw counts, timed by its
-    time base), and a warning naming each, prefixed ``name: ``: every stretch's samples are left
-    out as the samples of a damaged chunk are (finding T11-6; docs/conventions.md §3.1) — one
-    inside the recording is a gap of the counter, one at its start or end is counted in
+    time base), and each as a :class:`DeadStretch` whose warning is prefixed ``name: ``: every
+    stretch's samples are left out as the samples of a damaged chunk are (:func:`left_out_dead`)
+    — one inside the recording is a gap of the counter, one at its start or end is counted in
     ``lost_before`` / ``lost_after`` — so the rest is read and nothing in them reaches an
-    analysis. A simulated session (whose noise-free poses may hold still counts) is kept whole,
-    as is one without a stretch (the session itself, not a copy)."""
+    analysis; the pose annotations it took samples of are named on it (calibrate says so). A
+    simulated session (whose noise-free poses may hold still counts) is kept whole, as is one
+    without a stretch (the session itself, not a copy)."""
     from dataclasses import replace
 
     import numpy as np
@@ -458,19 +520,11 @@ def drop_dead_stretches(session: Session, name: str = "") -> tuple[Session, list
     found = dead_stretches(accel, gyro, t)
     if not found:
         return session, []
-    keep = np.ones(n, bool)
-    said = []
     cfg = session.config
     scale = np.r_[[cfg.accel_scale] * 3, [cfg.gyro_scale] * 3]
-    for i, j in found:
-        keep[i:j] = False
-        values = session.raw[i, [0, 1, 2, 4, 5, 6]] * scale
-        left = ("left out as lost at the end" if j == n else
-                "left out as lost at the start" if i == 0 else
-                "left out as a gap")
-        said.append(f"{name + ': ' if name else ''}"
-                    f"{_stretch_words(values, i, j, t, n, 'sample')}: those {j - i:,} samples "
-                    f"are {left}, the rest read (nothing in them is a measurement)")
+    keep, said = left_out_dead(found, lambda i: session.raw[i, [0, 1, 2, 4, 5, 6]] * scale, t,
+                               name)
+    said = _poses_lost(session, found, said)
     lost_before = found[0][1] if found[0][0] == 0 else 0
     lost_after = n - found[-1][0] if found[-1][1] == n else 0
     kept = np.flatnonzero(keep)
@@ -482,6 +536,32 @@ def drop_dead_stretches(session: Session, name: str = "") -> tuple[Session, list
     return replace(session, **per_sample, restarts=restarts,
                    lost_before=session.lost_before + lost_before,
                    lost_after=session.lost_after + lost_after), said
+
+
+def _poses_lost(session: Session, found: list[tuple[int, int]], said: list[DeadStretch],
+                ) -> list[DeadStretch]:
+    """``said`` with each stretch's share of the session's pose annotations (:class:`DeadStretch`
+    ``poses``: their rows in the session as recorded)."""
+    from dataclasses import replace
+
+    if not session.poses:
+        return said
+    counter = session.unwrapped_counter()
+    rows = [(p, *session.pose_rows(p, counter)) for p in session.poses]
+    out = []
+    for (i, j), d in zip(found, said, strict=True):
+        hit = tuple((pose_name(p.pose, p.label), min(b, j) - max(a, i), b - a)
+                    for p, a, b in rows if min(b, j) > max(a, i))
+        out.append(replace(d, poses=hit) if hit else d)
+    return out
+
+
+def pose_name(pose: int, label: str = "") -> str:
+    """How a pose annotation is named: by its label (``the z up pose``, ``pose 3``), else its
+    number."""
+    if not label:
+        return f"pose {pose}"
+    return label if label.lower().startswith("pose") else f"the {label} pose"
 
 
 def config_doubt(session: Session) -> str | None:

@@ -122,6 +122,8 @@ class LogImu:
     """The log clock at t_s = 0, ns (ROS bags: the first stamp, so that t_s keeps µs resolution)."""
     topics: list[str] = field(default_factory=list)
     """Every topic / message type the log holds (for `info` and for errors)."""
+    dead: list = field(default_factory=list)
+    """The dead stretches :func:`to_imu_data` left out (imucal.io.imu_data.DeadStretch)."""
 
 
 @dataclass(frozen=True)
@@ -557,7 +559,47 @@ def _clean(log: LogImu, t: np.ndarray) -> np.ndarray:
         t, log.accel, log.gyro = t[keep], log.accel[keep], log.gyro[keep]
         if log.temp is not None:
             log.temp = log.temp[keep]
+    return _drop_dead(log, t, np.flatnonzero(keep), keep.size)
+
+
+def _drop_dead(log: LogImu, t: np.ndarray, numbers: np.ndarray, n_read: int) -> np.ndarray:
+    """The samples kept without the sensor's dead stretches (all six axes repeating one
+    sample's values: imucal.io.load.dead_stretches), left out as a captured session's are —
+    the same test, words and counting (imucal.io.load.left_out_dead: a gap inside the log,
+    lost at an end, in ``log.dead``) — each a warning naming its log time and its sample number
+    in the source (``numbers``: the samples' own among the ``n_read`` read). Returns the kept
+    times; log's arrays are cut to match."""
+    from imucal.io.load import dead_stretches, left_out_dead
+
+    found = dead_stretches(log.accel, log.gyro, t)
+    if not found:
+        return t
+    log_t = t + log.t_base_ns * 1e-9
+
+    def at(k: int) -> str:
+        return f"log time {log_t[k]:.3f} s (sample {int(numbers[k]) + 1:,} of {n_read:,})"
+
+    keep, dead = left_out_dead(found, lambda i: np.r_[log.accel[i], log.gyro[i]], t,
+                               log.source.label, at)
+    log.warnings.extend(d.warning for d in dead)
+    log.dead.extend(dead)
+    t, log.accel, log.gyro = t[keep], log.accel[keep], log.gyro[keep]
+    if log.temp is not None:
+        log.temp = log.temp[keep]
     return t
+
+
+def _dead_gaps_exact(gaps: np.ndarray, dead: list) -> np.ndarray:
+    """``gaps`` (from the log's times) with the gap a dead stretch left counted as the samples
+    it left out, which are known exactly, where the times' estimate is that count within the
+    log's jitter (a step of PX4's 4.0 / 4.8 ms makes 401 samples read 405); a longer step
+    there (the logger lost samples too) is left to the times."""
+    for d in dead:
+        hit = np.flatnonzero(gaps[:, 0] == d.row) if d.at == "gap" else np.zeros(0, np.int64)
+        if len(hit) and abs(int(gaps[hit[0], 1]) - d.samples) <= max(2, 0.05 * d.samples):
+            gaps = gaps.copy()
+            gaps[hit[0], 1] = d.samples
+    return gaps
 
 
 def to_imu_data(log: LogImu, name: str, shown: str = ""):
@@ -592,6 +634,7 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
             "period — imucal export it and split the CSV at those times, or resample it to one "
             "rate")
     rate, gaps = rate_and_gaps(t)
+    gaps = _dead_gaps_exact(gaps, log.dead)
     ref = None
     if log.attitude_q is not None:
         ref = attitude_on(t, log.attitude_t_s, log.attitude_q)
@@ -609,9 +652,12 @@ def to_imu_data(log: LogImu, name: str, shown: str = ""):
         "warnings": list(log.warnings),
         "notes": list(log.notes),
     }
+    lost_before = log.dead[0].samples if log.dead and log.dead[0].at == "start" else 0
+    lost_after = log.dead[-1].samples if log.dead and log.dead[-1].at == "end" else 0
     return ImuData(
         t=t - t[0], accel=log.accel, gyro=log.gyro, temp=log.temp, rate_hz=float(rate),
         source=f"{log.format}:{log.source.label}", name=name, gaps=gaps,
+        lost_before=lost_before, lost_after=lost_after, dead_stretches=list(log.dead),
         notes=list(log.warnings) + list(log.notes), log_reference_q=ref, log_info=info,
         ros_topic=log.source.topic if log.format in ROS_BAG_FORMATS else None,
     )
