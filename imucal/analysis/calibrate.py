@@ -632,6 +632,11 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
     if det.note:
         warnings.append(det.note)
     warnings.extend(dead_pose_warnings(data, settings, len(ivs)))
+    from imucal.io.load import repeat_warning
+
+    repeated = repeat_warning(data)
+    if repeated:
+        warnings.append(repeated)
     if settings.samples_per_pose:
         ivs = [StillInterval(iv.start, iv.start + settings.samples_per_pose,
                              data.accel[iv.start:iv.start + settings.samples_per_pose].mean(0),

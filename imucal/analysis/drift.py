@@ -459,6 +459,11 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
     moved = motion_warning(data, dlpf_cfg=settings.dlpf_cfg)
     if moved:
         warnings.append(moved)
+    from imucal.io.load import repeat_warning
+
+    repeated = repeat_warning(data)  # kept, not dropped: imucal.io.load.repeat_warning says why
+    if repeated:
+        warnings.append(repeated)
     temperature = None
     if data.temp is not None:
         trange = float(np.ptp(data.temp))

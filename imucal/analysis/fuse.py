@@ -365,12 +365,14 @@ def input_warnings(data: ImuData, s: FuseSettings) -> list[str]:
     the filters step over, an attitude beyond the method's angle form (:func:`euler_form_warning`),
     a signal that may have clipped before the DLPF (imucal/analysis/saturation.py), a gyro
     whose scale is not the accelerometer's tilt's (imucal/analysis/gyro_range_check.py: a
-    wrong --gyro-range), samples slower than an MPU-6050 runs. Said by fuse and, for the
+    wrong --gyro-range), samples repeated on all six axes (imucal.io.load.repeat_warning),
+    samples slower than an MPU-6050 runs. Said by fuse and, for the
     method it sweeps, by sweep."""
     from imucal.analysis.saturation import hidden_clipping_warning
+    from imucal.io.load import repeat_warning
 
     out = [w for w in (gap_warning(data, s.method), euler_form_warning(data, s),
-                       hidden_clipping_warning(data),
+                       hidden_clipping_warning(data), repeat_warning(data),
                        None if s.method == "accel" else gyro_range_warning(data))
            if w is not None]
     if data.rate_hz < mpu6050.MIN_RATE_HZ:

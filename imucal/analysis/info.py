@@ -74,7 +74,9 @@ def describe(path: str | Path, units: CsvUnits | None = None,
                         gaps=[], gaps_truncated=False, restart_count=0, restarts=[],
                         source=session.config.source,
                         temperature_c=None,
-                        saturated_samples=0, possibly_clipped=False, clipping_warning=None)
+                        saturated_samples=0, repeated_samples=0,
+                        repeated_samples_expected=0.0, possibly_clipped=False,
+                        clipping_warning=None)
             return info
         info = _session_info(path, session)
         # the host's log times let go when the time base does not join runs on them: info's
@@ -161,7 +163,10 @@ def _add_counts(info: dict, session: Session, tb) -> None:
                                 cast(np.ndarray, _Scaled(raw, 4, cfg.gyro_scale)),
                                 float(rate), cfg.accel_range_g, cfg.gyro_range_dps or None,
                                 mpu6050.G0)
-    _add_data(info, lite, saturated, check)
+    from imucal.io.load import repeated_samples
+
+    repeats = repeated_samples(raw[:, 0:3], raw[:, 4:7])  # the counts': the same repeats
+    _add_data(info, lite, saturated, check, repeats)
 
 
 def _lean(session: Session) -> Session:
@@ -202,12 +207,17 @@ says whether the list stops short); ``restarts`` the first this many restarts of
 
 
 def _add_data(info: dict, data: ImuData, saturated: int | None = None,
-              check=None) -> None:
-    """``data``'s keys of info; ``saturated`` and ``check`` (its saturated rows and its
-    :func:`~imucal.analysis.saturation.clipping_check`, when counted already from the counts:
+              check=None, repeats=None) -> None:
+    """``data``'s keys of info; ``saturated``, ``check`` and ``repeats`` (its saturated rows,
+    its :func:`~imucal.analysis.saturation.clipping_check` and its
+    :func:`~imucal.io.load.repeated_samples`, when counted already from the counts:
     :func:`_add_counts`)."""
+    from imucal.io.load import repeated_samples
+
     if saturated is None:
         saturated = int(data.saturated.any(axis=1).sum()) if data.saturated is not None else 0
+    if repeats is None:
+        repeats = repeated_samples(data.accel, data.gyro)
     info.update(
         samples=data.n,
         duration_s=data.duration_s,
@@ -228,6 +238,8 @@ def _add_data(info: dict, data: ImuData, saturated: int | None = None,
         {"min": float(np.min(data.temp)), "max": float(np.max(data.temp)),
          "mean": float(np.mean(data.temp))},
         saturated_samples=saturated,
+        repeated_samples=repeats.samples,
+        repeated_samples_expected=round(repeats.expected, 1),
     )
     # a DLPF's output can hide clipping before it (docs/conventions.md, "Saturation")
     from imucal.analysis.saturation import hidden_clipping_warning

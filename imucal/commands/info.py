@@ -96,6 +96,10 @@ def info_cmd(
         rows.append(("temperature", f"{tc['min']:.2f} … {tc['max']:.2f} °C"))
     if info["saturated_samples"]:
         rows.append(("saturated", f"{info['saturated_samples']} samples at a range limit"))
+    if info.get("repeated_samples"):
+        rows.append(("repeated", f"{info['repeated_samples']:,} samples repeat the one before "
+                                 "on all six axes (quantised noise gives "
+                                 f"{info['repeated_samples_expected']:,.0f})"))
     if info.get("possibly_clipped"):
         rows.append(("clipping", "may have clipped before the low-pass (see the warning)"))
     cfg = info.get("config")

@@ -415,6 +415,96 @@ def dead_stretches(accel, gyro, t) -> list[tuple[int, int]]:
     return out
 
 
+REPEAT_BLOCK = 256
+"""Samples per block over which :func:`repeated_samples` takes each axis' own repeat rate (a
+few seconds at most: the rates of a still stretch are not those of a move)."""
+REPEAT_WARN_FRACTION = 0.01
+"""Samples repeating the one before on all six axes beyond what the axes' quantised noise gives
+(:func:`repeated_samples`), as a fraction of the samples, above which drift, calibrate and fuse
+warn (:func:`repeat_warning`). Measured on simulated still recordings (MPU-6050 noise, 300 s at
+100 Hz, three seeds), a sample lost and the last one read again (a FIFO underrun) at 1 / 3 /
+10 / 20 % of the samples: drift's noise densities +0.8 / +2.6 / +8.6 / +19 %, the Allan
+deviation at the shortest τ −0.45 / −1.3 / −4.7 / −9.3 %, the per-sample σ unchanged; a driver
+polling faster than the output data rate, as many repeats: +0.5 / +1.3 / +3.7 / +4.9 %. Up to
+1 % the noise density moves by under 1 %, within its own scatter between recordings; beyond, the
+bias grows with the share. Real files stay below it: BROAD's trials repeat at most 0.50 % of
+their samples on all six axes (26_disturbed_phone_vibration_A, runs of up to 6; 0.28 % in
+24_disturbed_tapping_A, the rest under 0.06 %), imu_tk, Ferraris and the shared flight logs
+none."""
+
+
+@dataclass(frozen=True)
+class Repeats:
+    """:func:`repeated_samples`' count."""
+
+    samples: int
+    """Samples whose six values equal the sample before's exactly."""
+    expected: float
+    """How many the axes' own repeat rates give when they repeat independently (a quantised
+    sensor at low noise: an MPU-6050 with the 5 Hz DLPF at 1 kHz repeats 80 % of its samples on
+    all six axes, each axis on its own), a block of :data:`REPEAT_BLOCK` at a time."""
+    n: int
+    """Samples looked at."""
+
+    @property
+    def excess(self) -> float:
+        """The fraction of the samples that repeat beyond :attr:`expected`."""
+        return max(0.0, self.samples - self.expected) / self.n if self.n else 0.0
+
+
+def repeated_samples(accel, gyro) -> Repeats:
+    """The samples that repeat the sample before on all six axes exactly (``accel``/``gyro``
+    N×3 of any type: SI values or raw counts) and how many of them independent axes would give.
+    No sensor's noise leaves six axes alone for a sample unless each axis is quantised coarsely
+    against its noise — then each repeats often on its own, and the six together as often as
+    the product of their rates; a driver that reads the data registers again before the next
+    sample (polling faster than the output data rate), a FIFO underrun or a link that fills a
+    lost sample with the last repeats all six together, far more often than that product."""
+    import numpy as np
+
+    n = len(accel)
+    if n < 2:
+        return Repeats(0, 0.0, n)
+    count, expected = 0, 0.0
+    step = REPEAT_BLOCK * 4096
+    for a in range(1, n, step):
+        b = min(n, a + step)
+        eq = np.concatenate([accel[a:b] == accel[a - 1:b - 1], gyro[a:b] == gyro[a - 1:b - 1]],
+                            axis=1)
+        count += int(eq.all(axis=1).sum())
+        m = len(eq)
+        full = m // REPEAT_BLOCK * REPEAT_BLOCK
+        rates = [eq[:full].reshape(-1, REPEAT_BLOCK, 6).mean(axis=1)]
+        if full < m:
+            rates.append(eq[full:].mean(axis=0, keepdims=True))
+        sizes = np.r_[np.full(full // REPEAT_BLOCK, REPEAT_BLOCK), [m - full] if full < m else []]
+        expected += float(sizes @ np.prod(np.concatenate(rates), axis=1))
+    return Repeats(count, expected, n)
+
+
+def repeat_warning(data: ImuData, repeats: Repeats | None = None) -> str | None:
+    """The warning of drift, calibrate and fuse when more than :data:`REPEAT_WARN_FRACTION` of
+    the samples repeat the one before on all six axes beyond what the axes' quantised noise
+    gives (:func:`repeated_samples`), else None. Those samples are kept, drift's included:
+    which of them the driver repeated cannot be told from those the sensor's quantised noise
+    did; left out as gaps they would mend a FIFO underrun's (simulated: the noise density
+    within 0.4 % up to 3 % repeated) but not a stream read faster than its sensor's rate (its
+    time base is the reads', and no sample is missing), and from 10 % on the gaps leave drift
+    no window of 100 samples (it refuses)."""
+    r = repeats or repeated_samples(data.accel, data.gyro)
+    if r.excess <= REPEAT_WARN_FRACTION:
+        return None
+    return (f"{r.samples:,} samples ({100 * r.samples / r.n:.1f} %) repeat the sample before "
+            f"exactly on all six axes, where the axes' own quantised noise gives "
+            f"{r.expected:,.0f}: the driver read the data registers again before the next "
+            "sample (polling faster than the output data rate), or a FIFO underrun or a link "
+            "filled lost samples with the last; they bias noise densities up and the shortest-τ "
+            "Allan deviation down (simulated, 1 / 3 / 10 % of the samples repeated: noise "
+            "density +0.8 / +2.6 / +9 %) — read the sensor at its output data rate (on its "
+            "data-ready interrupt, or as SMPLRT_DIV "
+            "sets it)")
+
+
 def dead_stretch(accel, gyro, t) -> tuple[int, int] | None:
     """The longest of :func:`dead_stretches`, None when there is none."""
     found = dead_stretches(accel, gyro, t)
