@@ -634,7 +634,7 @@ def _calibrate(data: ImuData, settings: CalibrationSettings, accel_only: bool = 
     warnings.extend(dead_pose_warnings(data, settings, len(ivs)))
     from imucal.io.load import repeat_warning
 
-    repeated = repeat_warning(data)
+    repeated = None if accel_only else repeat_warning(data)  # (reads the gyro)
     if repeated:
         warnings.append(repeated)
     if settings.samples_per_pose:

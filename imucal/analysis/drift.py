@@ -441,7 +441,14 @@ bits): the parallel Allan kernel alone takes ≈ 7 s to compile on a first run, 
 
 
 def drift(data: ImuData, settings: DriftSettings = DEFAULT_DRIFT) -> DriftResult:
-    """Drift statistics and noise parameters of a still recording."""
+    """Drift statistics and noise parameters of a still recording. Samples repeating the one
+    before on all six axes (a driver polling faster than the output data rate, a FIFO underrun:
+    imucal.io.load.repeated_samples) are kept and, beyond 1 % of the samples beyond what the
+    sensor's quantised noise gives, warned: they bias the noise densities up (simulated: +0.8 %
+    at 1 % repeated, +9 % at 10 %), but which of them the driver made cannot be told from the
+    noise's, a stream polled too fast has no missing sample to leave a gap for (its time base is
+    the reads'), and as gaps 10 % of them would leave no window to average (io.load
+    ``repeat_warning``)."""
     with plain_below(PLAIN_ROWS):
         return _drift(data, settings)
 
