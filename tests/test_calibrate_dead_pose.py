@@ -68,7 +68,8 @@ def test_a_pose_lost_whole_is_named_in_the_refusal(tmp_path, six):
     detector = run_here("calibrate", path, "--no-annotations", "-o", tmp_path / "c.json",
                         check=False)
     assert_refused(detector, "not diverse enough", "the sensor stopped measuring for "
-                          f"5.7 s (567 samples {where}; left out): the poses held then are lost")
+                          f"5.7 s (567 samples {where}; left out): any pose held then is lost — "
+                          "record it again")
 
 
 def test_a_pose_cut_short_is_warned_and_the_rest_calibrates(tmp_path, six):

@@ -595,7 +595,7 @@ def dead_poses_cause(data: ImuData, settings: CalibrationSettings) -> str | None
                 f"record {'that pose' if len(hit) == 1 else 'those poses'} again")
     where = "; ".join(f"{d.samples:,} samples {d.where}" for d in stretches)
     return (f"the sensor stopped measuring for {sum(d.duration_s for d in stretches):.1f} s "
-            f"({where}; left out): the poses held then are lost — record them again")
+            f"({where}; left out): any pose held then is lost — record it again")
 
 
 def _samples_per_pose_cause(data: ImuData, settings: CalibrationSettings) -> str | None:
