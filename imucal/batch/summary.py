@@ -47,7 +47,9 @@ KEY_NUMBERS: dict[str, list[tuple[str, tuple]]] = {
               *_axes("accel_bias_instability", ("accel", "bias_instability")),
               *_axes("gyro_mean", ("gyro", "mean")),
               *_axes("gyro_noise_density", ("gyro", "noise_density")),
-              *_axes("gyro_bias_instability", ("gyro", "bias_instability"))],
+              *_axes("gyro_bias_instability", ("gyro", "bias_instability")),
+              *_axes("accel_random_walk", ("accel", "random_walk")),
+              *_axes("gyro_random_walk", ("gyro", "random_walk"))],
     "fuse": [("inclination_rmse_deg", ("inclination_rmse_deg",)),
              *_axes("gyro_bias_estimate", ("gyro_bias_estimate",)),
              *_axes("inflight_drift_mean", ("inflight_drift", "mean"))],
@@ -60,7 +62,8 @@ KEY_NUMBERS: dict[str, list[tuple[str, tuple]]] = {
 
 UNITS = {"accel_bias": "m/s²", "accel_mean": "m/s²", "accel_residual_rms": "m/s²",
          "accel_spread_after": "m/s²", "accel_noise_density": "m/s²/√Hz",
-         "accel_bias_instability": "m/s²", "gyro_bias": "rad/s", "gyro_mean": "rad/s",
+         "accel_bias_instability": "m/s²", "accel_random_walk": "m/s³/√Hz",
+         "gyro_random_walk": "rad/s²/√Hz", "gyro_bias": "rad/s", "gyro_mean": "rad/s",
          "gyro_noise_density": "rad/s/√Hz", "gyro_bias_instability": "rad/s",
          "gyro_residual_rms": "rad/s", "gyro_spread_after": "rad/s",
          "gyro_bias_estimate": "rad/s", "inflight_drift_mean": "rad/s",
@@ -113,9 +116,9 @@ def key_numbers(command: str, row: dict[str, Any]) -> dict[str, float]:
     """The key numbers of one file's row (SI; missing or null terms left out)."""
     if not row.get("ok"):
         return {}
-    if command == "report":
+    if command == "report":  # a 1σ row is not a value: it is the value's floor (sigmas)
         return {k: float(v) for k, v in (row.get("summary") or {}).items()
-                if isinstance(v, float) and math.isfinite(v)}
+                if isinstance(v, float) and math.isfinite(v) and _report_sigma_key(k) is None}
     out = {}
     skip = not_estimated(command, row)
     for name, path in KEY_NUMBERS[command]:
@@ -162,6 +165,48 @@ SIGMA_PATHS: dict[str, list[tuple[str, tuple]]] = {
 """Per command: parameter → where its 1σ sits in the command's JSON (same units), when it has
 one: the floor of that parameter's spread across boards."""
 
+DRIFT_CI_TERMS = {"noise_density": "white", "random_walk": "random_walk",
+                  "bias_instability": "bias_instability"}
+"""drift's key numbers with a 68 % interval in its JSON (``noise_terms[axis].terms[term].ci68``):
+half the interval's width is the value's 1σ (finding T12-4)."""
+
+
+def _drift_sigmas(row: dict[str, Any]) -> dict[str, float]:
+    out = {}
+    for sensor in ("accel", "gyro"):
+        for key, term in DRIFT_CI_TERMS.items():
+            for i, ax in enumerate(XYZ):
+                ci = _get_obj(row, (sensor, "noise_terms", i, "terms", term, "ci68"))
+                if isinstance(ci, list) and len(ci) == 2 and all(
+                        isinstance(v, (int, float)) and math.isfinite(v) for v in ci):
+                    half = (float(ci[1]) - float(ci[0])) / 2
+                    if half > 0:
+                        out[f"{sensor}_{key}_{ax}"] = half
+    return out
+
+
+def _get_obj(obj: Any, path: tuple) -> Any:
+    for p in path:
+        try:
+            obj = obj[p]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return obj
+
+
+SIGMA_SUFFIX = "_sigma"
+"""A report summary's 1σ row is its value's name with this suffix (``noise.gyro_white_sigma.x``
+beside ``noise.gyro_white.x``; imucal/report/session_report.py): the value's 1σ, not a value."""
+
+
+def _report_sigma_key(key: str) -> str | None:
+    """The value a report summary key (``table.name[.axis]``) is the 1σ of, or None."""
+    table, _, rest = key.partition(".")
+    name, dot, axis = rest.partition(".")
+    if not name.endswith(SIGMA_SUFFIX):
+        return None
+    return f"{table}.{name[:-len(SIGMA_SUFFIX)]}{dot}{axis}"
+
 
 def robust_score(values: np.ndarray, sigma: float | None = None
                  ) -> tuple[float, float, float | None, np.ndarray | None, str | None]:
@@ -197,10 +242,20 @@ def robust_z(values: np.ndarray, sigma: float | None = None
 
 
 def sigmas(command: str, row: dict[str, Any]) -> dict[str, float]:
-    """The 1σ of one file's key numbers where its JSON gives one (:data:`SIGMA_PATHS`)."""
+    """The 1σ of one file's key numbers where its JSON gives one (:data:`SIGMA_PATHS`; drift:
+    half the width of each noise term's 68 % interval, :data:`DRIFT_CI_TERMS`; report: its
+    summary's ``_sigma`` rows, :data:`SIGMA_SUFFIX`)."""
     if not row.get("ok"):
         return {}
+    if command == "drift":
+        return _drift_sigmas(row)
     out = {}
+    if command == "report":
+        for k, v in (row.get("summary") or {}).items():
+            of = _report_sigma_key(k)
+            if of is not None and isinstance(v, float) and math.isfinite(v) and v > 0:
+                out[of] = float(v)
+        return out
     for name, path in SIGMA_PATHS.get(command, []):
         v = _get(row, path)
         if v is not None and v > 0:

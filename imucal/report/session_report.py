@@ -146,7 +146,7 @@ def summary_rows(c: ReportContent, source: str = "") -> list[list]:
     rows = _summary_rows(c, source)
     notes = {table: "; ".join(result.warnings) for table, result in
              (("calibration", c.calibration), ("tempcal", c.tempcal), ("noise", c.drift),
-              ("sweep", c.sweep))
+              ("drift", c.drift), ("sweep", c.sweep))
              if result is not None and result.warnings}
     attitude = {f"{fused.method}_inclination_rmse": "; ".join(fused.warnings)
                 for fused, _ in c.fused if fused.warnings}  # each method's row its own
@@ -186,12 +186,33 @@ def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
         model = cal.accel_model if cal.method != "six" else None
         scale = cal.accel_scale if model != 3 else np.full(3, np.nan)
         angles = cal.accel_angles if model not in (3, 6) else np.full(3, np.nan)
+        sig = cal.accel_sigma  # the 1σ the HTML prints after "±" (calibrate --json's)
+        nan3 = np.full(3, np.nan)
+        bias_sig = None if sig is None else sig[0:3]
+        scale_sig = None if sig is None else (sig[3:6] if model != 3 else nan3)
+        angle_sig = None if sig is None else (sig[6:9] if model not in (3, 6) else nan3)
+        # the gyro's scale (calibrate --json's gyro.scale: the rows of matrix⁻¹), NaN when the
+        # matrix was not fitted (bias only: the identity; the batch's not-estimated rule)
+        gscale = np.linalg.norm(np.linalg.inv(cal.gyro_matrix), axis=1) \
+            if cal.gyro_matrix_sigma is not None else nan3
         for i, ax in enumerate("xyz"):
             rows.append([source, "calibration", "accel_bias", ax, cal.accel_bias[i], "m/s²"])
+            if bias_sig is not None:
+                rows.append([source, "calibration", "accel_bias_sigma", ax, bias_sig[i], "m/s²"])
             rows.append([source, "calibration", "accel_scale", ax, scale[i], ""])
+            if scale_sig is not None:
+                rows.append([source, "calibration", "accel_scale_sigma", ax, scale_sig[i], ""])
             rows.append([source, "calibration", "gyro_bias", ax, cal.gyro_bias[i], "rad/s"])
+            rows.append([source, "calibration", "gyro_bias_sigma", ax, cal.gyro_bias_sigma[i],
+                         "rad/s"])
+            rows.append([source, "calibration", "gyro_scale", ax, gscale[i], ""])
         for i, name in enumerate(("alpha_yz", "alpha_zy", "alpha_zx")):
             rows.append([source, "calibration", name, "", math.degrees(angles[i]), "deg"])
+            if angle_sig is not None:
+                rows.append([source, "calibration", f"{name}_sigma", "",
+                             math.degrees(angle_sig[i]), "deg"])
+        rows.append([source, "calibration", "residual_rms_before", "", cal.residual_before,
+                     "m/s²"])
         rows.append([source, "calibration", "residual_rms_after", "", cal.residual_after, "m/s²"])
     if c.tempcal is not None:
         sp = c.tempcal.spread()
@@ -206,14 +227,8 @@ def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
                 rows.append([source, "tempcal", f"{sensor}_spread_after", ax,
                              sp[sensor]["after"][i], unit])
     if c.drift is not None:
-        for sensor, units in (("accel", ("m/s²/√Hz", "m/s³/√Hz", "m/s²")),
-                              ("gyro", ("rad/s/√Hz", "rad/s²/√Hz", "rad/s"))):
-            sd = c.drift.sensors[sensor]
-            for term, unit in zip(("white", "random_walk", "bias_instability"), units,
-                                  strict=True):
-                for ax, v in zip("xyz", sd.term(term), strict=True):
-                    rows.append([source, "noise", f"{sensor}_{term}", ax,
-                                 "" if v is None else v, unit])
+        rows += _noise_rows(c, source)
+        rows += _drift_rows(c, source)
     for fused, rmse in c.fused:
         rows.append([source, "attitude", f"{fused.method}_inclination_rmse", "",
                      "" if rmse is None else rmse, "deg"])
@@ -223,6 +238,72 @@ def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
                          "deg"])
         rows.append([source, "sweep", f"{c.sweep.method}_best_{c.sweep.parameter}", "",
                      c.sweep.best, ""])
+    return rows
+
+
+NOISE_TERMS = ("white", "random_walk", "bias_instability", "quantization", "gauss_markov")
+"""The noise table's terms, in the summary's order (the first three its rows of old; the
+quantisation and Gauss–Markov rows, which the HTML shows too, after them: finding T12-6)."""
+
+
+def _noise_units(sensor: str) -> dict[str, str]:
+    from imucal.analysis.drift import TERM_UNITS, UNITS
+
+    u, ud, ur = UNITS[sensor]
+    return {"white": ud, "random_walk": ur, "bias_instability": u,
+            "quantization": TERM_UNITS[sensor][0], "gauss_markov": u}
+
+
+def _noise_rows(c: ReportContent, source: str) -> list[list]:
+    """Every noise term the HTML table shows, per axis, each with its 1σ (``NAME_sigma``: half
+    the width of drift's 68 % interval, ``noise_terms[axis].terms[term].ci68``) where drift
+    gives the interval; a term the curve does not show has an empty value (no 1σ row). The
+    Gauss–Markov term only when a hump was fitted on some axis (as the HTML), with its
+    correlation time ``NAME_tau_c`` (s)."""
+    assert c.drift is not None
+    rows: list[list] = []
+    for sensor in ("accel", "gyro"):
+        sd = c.drift.sensors[sensor]
+        units = _noise_units(sensor)
+        for term in NOISE_TERMS:
+            vals = sd.term(term)
+            if term == "gauss_markov" and all(v is None for v in vals):
+                continue
+            name = f"{sensor}_{term}"
+            for ax, v, f in zip("xyz", vals, sd.fits, strict=True):
+                rows.append([source, "noise", name, ax, "" if v is None else v, units[term]])
+                ci = f.terms[term].ci
+                if v is not None and ci is not None:
+                    rows.append([source, "noise", f"{name}_sigma", ax, (ci[1] - ci[0]) / 2,
+                                 units[term]])
+            if term == "gauss_markov":
+                for ax, tc in zip("xyz", sd.correlation_times(), strict=True):
+                    rows.append([source, "noise", f"{name}_tau_c", ax, "" if tc is None else tc,
+                                 "s"])
+    return rows
+
+
+def _drift_rows(c: ReportContent, source: str) -> list[list]:
+    """The HTML's drift table ("Drift over time and against temperature"): each sensor's
+    clipped mean with its 1σ (drift --json's ``clipped_mean``, ``clipped_mean_sigma``) and
+    trend per hour with its 1σ (``drift_trend_per_hour``, ``drift_trend_sigma_per_hour``; a 1σ
+    not determined is an empty value)."""
+    from imucal.analysis.drift import UNITS
+
+    assert c.drift is not None
+    rows: list[list] = []
+    for sensor in ("accel", "gyro"):
+        sd = c.drift.sensors[sensor]
+        u = UNITS[sensor][0]
+        trend_sig = np.full(3, np.nan) if sd.trend_sigma_per_hour is None else \
+            sd.trend_sigma_per_hour
+        for ax, m, ms in zip("xyz", sd.clipped_mean, sd.clipped_sigma, strict=True):
+            rows.append([source, "drift", f"{sensor}_clipped_mean", ax, float(m), u])
+            rows.append([source, "drift", f"{sensor}_clipped_mean_sigma", ax, float(ms), u])
+        for ax, v, e in zip("xyz", sd.trend_per_hour, trend_sig, strict=True):
+            rows.append([source, "drift", f"{sensor}_trend_per_hour", ax, float(v), f"{u}/h"])
+            rows.append([source, "drift", f"{sensor}_trend_per_hour_sigma", ax,
+                         float(e) if math.isfinite(e) else "", f"{u}/h"])
     return rows
 
 
