@@ -73,11 +73,31 @@ class BatchSettings:
 DEFAULT_BATCH = BatchSettings()
 
 
-def expand_inputs(patterns: Iterable[str | Path]) -> list[Path]:
+def expand_inputs(patterns: Iterable[str | Path], own_outputs: Iterable[Path] = (),
+                  skipped: list[tuple[Path, str]] | None = None) -> list[Path]:
     """Files from globs, directories (their recordings, recursively, in name order) and plain
-    paths, each once, in the order given. A pattern that matches nothing is an error."""
+    paths, each once, in the order given. A pattern that matches nothing is an error.
+
+    A folder's or a glob's files leave out what imucal wrote that is not a recording
+    (:func:`imucal.io.output.own_non_recording`: summary CSVs, attitude CSVs) and this run's
+    own outputs ``own_outputs`` (the batch's ``-o``), so that a batch run again over a folder
+    holding its earlier outputs has the same inputs (finding T12-5); each left out is appended
+    to ``skipped`` as (file, what it is). A file named explicitly is taken as given (and
+    refused by the command, or by the output checks, if it is not a recording)."""
     out: list[Path] = []
     seen: set[str] = set()
+    own = {os.path.realpath(p) for p in own_outputs}
+
+    def leave_out(q: Path) -> bool:
+        why = "this run's -o" if os.path.realpath(q) in own else None
+        if why is None and q.is_file():
+            from imucal.io.output import own_non_recording
+
+            why = own_non_recording(q)
+        if why is not None and skipped is not None and os.path.realpath(q) not in {
+                os.path.realpath(p) for p, _ in skipped}:
+            skipped.append((q, why))
+        return why is not None
 
     def add(p: Path) -> None:
         key = os.path.realpath(p)  # a link to a file already listed is the same file
@@ -94,17 +114,24 @@ def expand_inputs(patterns: Iterable[str | Path]) -> list[Path]:
         if not matches:
             raise ImucalError(f"{s}: matches no file (check the pattern, or quote it so the "
                               "shell does not expand it first)")
+        expanded = glob.has_magic(s)
         for m in matches:
             p = Path(m)
             if p.is_dir() and not (p / "metadata.yaml").exists():
                 found = [q for q in sorted(p.rglob("*")) if _is_recording(q)]
-                if not found:
+                kept = [q for q in found if not leave_out(q)]
+                if not kept:
+                    left = f" (its {len(found)} such file(s) are outputs imucal wrote: " \
+                        f"{', '.join(str(q) for q in found[:3])}{' …' if len(found) > 3 else ''})" \
+                        if found else ""
                     raise ImucalError(f"{p}: holds no recordings ({', '.join(INPUT_SUFFIXES)} "
-                                      "or ROS 2 bag folders)")
-                for q in found:
+                                      f"or ROS 2 bag folders){left}")
+                for q in kept:
                     add(q)
             elif not p.exists():
                 raise ImucalError(f"{p}: no such file or folder")
+            elif expanded and _is_recording(p) and leave_out(p):
+                continue
             else:
                 add(p)
     if not out:

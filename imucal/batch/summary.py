@@ -365,6 +365,8 @@ def display_columns(command: str, doc: dict[str, Any]) -> list[tuple[str, str, f
     if command in DISPLAY:
         return DISPLAY[command]
     names = list(doc.get("parameters", {}))
+    if command == "report":  # the drift table's rows (added later, T12-6) after the others:
+        names.sort(key=lambda n: n.startswith("drift."))  # the table's columns as before
     return [(n, n, 1.0, "%.4g") for n in names[:8]]
 
 

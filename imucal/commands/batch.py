@@ -94,7 +94,9 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
     if summary_output is not None and summary_output.suffix.lower() not in (".csv", ".html",
                                                                             ".htm"):
         raise ImucalError("-o must end in .csv or .html")
-    files = expand_inputs(sessions)
+    skipped: list[tuple[Path, str]] = []  # a folder's own earlier outputs (T12-5)
+    files = expand_inputs(sessions, [summary_output] if summary_output is not None else [],
+                          skipped)
     ref = options.get("reference")
     if ref is not None and str(ref) != "log" and len(files) > 1:  # session 9 T9-16
         raise ImucalError(f"--reference {ref} is one recording's reference, and batch gives its "
@@ -117,8 +119,13 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         options = {**options, "force": force}  # each file's report and its summary CSV
     else:
         check_outputs({"-o": summary_output}, inputs, force=force)
+    notes = [skipped_note(skipped)] if skipped else []
+    if notes and not batch_json:
+        err_console.print(f"note: {escape(notes[0])}", soft_wrap=True)
     doc = _with_progress(command, files, options, settings, reports, quiet=batch_json)
     doc.update(summarise(command, doc["results"]))
+    doc["skipped"] = [{"file": str(p), "kind": why} for p, why in skipped]
+    doc["notes"] = notes
     if summary_output is not None:
         _write_summary(summary_output, command, doc)
     if batch_json:
@@ -131,6 +138,19 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
             console.print(f"[green]wrote[/] {escape(str(summary_output))}")
     if doc["failed"]:
         raise typer.Exit(1)
+
+
+def skipped_note(skipped: list[tuple[Path, str]]) -> str:
+    """The note naming the files a folder's expansion left out (not recordings imucal reads:
+    its own outputs), grouped by what they are."""
+    kinds: dict[str, list[str]] = {}
+    for p, why in skipped:
+        kinds.setdefault(why, []).append(str(p))
+    parts = [f"{why}: {', '.join(names[:3])}" + (f" and {len(names) - 3} more"
+                                                  if len(names) > 3 else "")
+             for why, names in kinds.items()]
+    return (f"skipped {len(skipped)} file(s) of the folders that imucal wrote and are not "
+            f"recordings ({'; '.join(parts)}); name a file to take it anyway")
 
 
 def _with_progress(command: str, files: list[Path], options: dict[str, Any], settings,

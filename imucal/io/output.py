@@ -184,6 +184,25 @@ def imucal_wrote(path: str | Path) -> bool:
     return False
 
 
+def own_non_recording(path: str | Path) -> str | None:
+    """What the file at ``path`` is when it is an output imucal wrote that no command reads as
+    a recording, by its content (any name): a report's ``--summary`` or a batch's summary CSV
+    (their header row), or an attitude CSV imucal wrote (``fuse -o``, ``export --reference``:
+    t, qw … qz in imucal's form, :func:`csv_table_kind`); else None. A batch leaves such files
+    out of a folder's expansion (docs/batch.md; finding T12-5). Reads 64 KiB."""
+    head = _head(path)
+    if head is None:
+        return None
+    if head.startswith(_OWN_CSV_HEADERS[:2]):
+        return "a report's --summary CSV"
+    if head.startswith(_OWN_CSV_HEADERS[2]):
+        return "a batch summary CSV"
+    kind = csv_table_kind(path)
+    if kind == (ATTITUDE_CSV, True):
+        return "an attitude CSV imucal wrote"
+    return None
+
+
 def _json_format(path: str | Path) -> str:
     """The ``format`` of a JSON object file (a calibration file is small: up to 16 MiB read),
     or ""."""
