@@ -226,6 +226,9 @@ def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
                              sp[sensor]["before"][i], unit])
                 rows.append([source, "tempcal", f"{sensor}_spread_after", ax,
                              sp[sensor]["after"][i], unit])
+                b, a = sp[sensor]["before"][i], sp[sensor]["after"][i]
+                rows.append([source, "tempcal", f"{sensor}_spread_reduction", ax,
+                             1 - a / b if b > 0 else "", ""])  # the HTML's "reduction"
     if c.drift is not None:
         rows += _noise_rows(c, source)
         rows += _drift_rows(c, source)
@@ -233,11 +236,18 @@ def _summary_rows(c: ReportContent, source: str = "") -> list[list]:
         rows.append([source, "attitude", f"{fused.method}_inclination_rmse", "",
                      "" if rmse is None else rmse, "deg"])
     if c.sweep is not None:
-        for v, s in zip(c.sweep.values, c.sweep.scores, strict=True):
-            rows.append([source, "sweep", f"{c.sweep.method}_{c.sweep.parameter}={v:g}", "", s,
-                         "deg"])
-        rows.append([source, "sweep", f"{c.sweep.method}_best_{c.sweep.parameter}", "",
-                     c.sweep.best, ""])
+        sw = c.sweep
+        for i, (v, s) in enumerate(zip(sw.values, sw.scores, strict=True)):
+            rows.append([source, "sweep", f"{sw.method}_{sw.parameter}={v:g}", "", s, "deg"])
+            if sw.equivalent_time_constant_s is not None:  # the HTML's T = K·dt/(1−K) column
+                rows.append([source, "sweep", f"{sw.method}_{sw.parameter}={v:g}_time_constant",
+                             "", float(sw.equivalent_time_constant_s[i]), "s"])
+        rows.append([source, "sweep", f"{sw.method}_best_{sw.parameter}", "", sw.best, ""])
+        if math.isfinite(sw.best_score):
+            rows.append([source, "sweep", f"{sw.method}_best_score", "", sw.best_score, "deg"])
+        if math.isfinite(sw.best_time_constant_s):
+            rows.append([source, "sweep", f"{sw.method}_best_time_constant", "",
+                         sw.best_time_constant_s, "s"])
     return rows
 
 
