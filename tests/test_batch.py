@@ -262,8 +262,13 @@ def test_batch_with_boards_of_one_value_flags_none_and_prints_no_huge_z(tmp_path
     assert boards["wrongext.csv"] == boards["a.mcap"] == "sim:seed 3", boards
     assert len(doc["boards"]) == 3
     assert doc["outliers"] == [], doc["outliers"]
-    zero = [st for st in doc["statistics"].values() if st["mad"] == 0]
-    assert zero and all(st["z_from"] in ("mean_ad", None) for st in zero)
+    zero = {k: st for k, st in doc["statistics"].items() if st["mad"] == 0}
+    # a MAD of 0: the mean absolute deviation — or, for drift's noise terms, which have a 68 %
+    # interval, their own 1σ (docs/batch.md; finding T12-4)
+    with_ci = ("_noise_density_", "_random_walk_", "_bias_instability_")
+    assert zero and all(st["z_from"] in ("mean_ad", None) for k, st in zero.items()
+                        if not any(w in k for w in with_ci))
+    assert all(st["z_from"] == "sigma" for k, st in zero.items() if "_noise_density_" in k)
     human = run_here("batch", "drift", *files, "--workers", "0")
     assert "outlier:" not in human.stdout and "0000000000" not in human.stdout
     assert "no outliers across the boards" in human.stdout

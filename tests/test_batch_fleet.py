@@ -134,14 +134,8 @@ def test_batch_drift_twice_over_its_folder(fleet):
     second = _batch(fleet, "drift", str(fleet), "-o", str(fleet / "summary.csv"))
     _same(first, second)
     assert {Path(s["file"]).name: s["kind"] for s in second["skipped"]} == {
-        "att.csv": "an attitude CSV imucal wrote", "summary.csv": "this run's -o"}
-    assert "summary.csv" in second["notes"][0]
-    # another -o: the earlier summary is known by its header
-    third = _batch(fleet, "drift", str(fleet), "-o", str(fleet / "other.csv"))
-    _same(first, third)
-    assert {Path(s["file"]).name: s["kind"] for s in third["skipped"]} == {
         "att.csv": "an attitude CSV imucal wrote", "summary.csv": "a batch summary CSV"}
-    (fleet / "other.csv").unlink()
+    assert "summary.csv" in second["notes"][0]
     # named explicitly, a summary is taken as given: a failed row (it holds no samples)
     r = run_here("batch", "drift", str(fleet / "summary.csv"), "--workers", "0", check=False)
     assert r.returncode == 1 and "lacks column" in r.stdout

@@ -99,7 +99,7 @@ def test_noise_table_every_term_with_its_sigma(still):
                 continue
             v = float(r["value"])
             assert v == js  # to the digit
-            assert "%.3e" % v == cell
+            assert f"{v:.3e}" == cell
             ci = drift[sensor]["noise_terms"][i]["terms"][term]["ci68"]
             sig = value(s, "noise", f"{sensor}_{term}_sigma", ax)
             assert sig == (ci[1] - ci[0]) / 2 and sig > 0

@@ -73,27 +73,25 @@ class BatchSettings:
 DEFAULT_BATCH = BatchSettings()
 
 
-def expand_inputs(patterns: Iterable[str | Path], own_outputs: Iterable[Path] = (),
+def expand_inputs(patterns: Iterable[str | Path],
                   skipped: list[tuple[Path, str]] | None = None) -> list[Path]:
     """Files from globs, directories (their recordings, recursively, in name order) and plain
     paths, each once, in the order given. A pattern that matches nothing is an error.
 
     A folder's or a glob's files leave out what imucal wrote that is not a recording
-    (:func:`imucal.io.output.own_non_recording`: summary CSVs, attitude CSVs) and this run's
-    own outputs ``own_outputs`` (the batch's ``-o``), so that a batch run again over a folder
-    holding its earlier outputs has the same inputs (finding T12-5); each left out is appended
-    to ``skipped`` as (file, what it is). A file named explicitly is taken as given (and
-    refused by the command, or by the output checks, if it is not a recording)."""
+    (:func:`imucal.io.output.own_non_recording`: summary CSVs — the batch's own earlier ``-o``
+    and ``--report-dir`` summaries among them — and attitude CSVs), so that a batch run again
+    over a folder holding its earlier outputs has the same inputs (finding T12-5); each left out
+    is appended to ``skipped`` as (file, what it is). A recording is never left out, even where
+    this run's ``-o`` names it (the output check refuses that -o). A file named explicitly is
+    taken as given (and refused by the command if it is not a recording)."""
+    from imucal.io.output import own_non_recording
+
     out: list[Path] = []
     seen: set[str] = set()
-    own = {os.path.realpath(p) for p in own_outputs}
 
     def leave_out(q: Path) -> bool:
-        why = "this run's -o" if os.path.realpath(q) in own else None
-        if why is None and q.is_file():
-            from imucal.io.output import own_non_recording
-
-            why = own_non_recording(q)
+        why = own_non_recording(q) if q.is_file() else None
         if why is not None and skipped is not None and os.path.realpath(q) not in {
                 os.path.realpath(p) for p, _ in skipped}:
             skipped.append((q, why))

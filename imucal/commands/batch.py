@@ -95,8 +95,7 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
                                                                             ".htm"):
         raise ImucalError("-o must end in .csv or .html")
     skipped: list[tuple[Path, str]] = []  # a folder's own earlier outputs (T12-5)
-    files = expand_inputs(sessions, [summary_output] if summary_output is not None else [],
-                          skipped)
+    files = expand_inputs(sessions, skipped)
     ref = options.get("reference")
     if ref is not None and str(ref) != "log" and len(files) > 1:  # session 9 T9-16
         raise ImucalError(f"--reference {ref} is one recording's reference, and batch gives its "
