@@ -486,6 +486,25 @@ def test_report_of_a_warm_up_shows_the_temperature_model(held_out, tmp_path):
     assert "<h2>Temperature calibration</h2>" in html and "after correction" in html
     rows = (tmp_path / "s.csv").read_text()
     assert "tempcal,gyro_spread_after,x" in rows
+    # every cell of the HTML's table is the summary's number (finding T12-6), the reduction too
+    from test_report_summary_tables import html_tables, summary
+
+    s = summary(tmp_path / "s.csv")
+    (table,) = html_tables(out)["tempcal"]
+    assert table[0] == ["axis", "order", "residual RMS", "spread before", "spread after",
+                        "reduction"]
+    for cells in table[1:]:
+        sensor, ax = cells[0].split()
+        scale = 180 / np.pi if sensor == "gyro" else 1e3 / 9.80665
+
+        def v(name: str, sensor: str = sensor, ax: str = ax) -> float:
+            return float(s[("tempcal", f"{sensor}_{name}", ax)]["value"])
+
+        assert cells[1] == str(int(v("order")))
+        assert cells[2:5] == [f"{v(n) * scale:.4f}" for n in
+                              ("residual_rms", "spread_before", "spread_after")]
+        assert v("spread_reduction") == 1 - v("spread_after") / v("spread_before")
+        assert cells[5] == f"{v('spread_reduction') * 100:.1f} %"
 
 
 def test_python_api(warm, held_out, static_cal):
