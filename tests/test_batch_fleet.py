@@ -47,6 +47,43 @@ def test_the_findings_four_boards_scored_in_their_own_sigma():
     assert doc["outliers"] == []
 
 
+def test_a_board_is_not_an_outlier_within_its_own_wide_sigma():
+    """Ten simulated boards of 300 s (seeds 11–20; one truth, 2e-5 rad/s²/√Hz): seed 14's gyro
+    random walk on x is 3.6e-6 with a 68 % interval of 0 … 1.6e-5, its own 1σ 8.0e-6 — it
+    scored −4.5 in the boards' MAD (3.1e-6, above their median 1σ); in its own 1σ it is −1.7:
+    no outlier. A board as far off with a tight interval is still flagged."""
+    from imucal.batch.summary import summarise
+
+    est = [(1.960885998271389e-05, (1.630126560763808e-05, 2.2433981350455657e-05)),
+           (1.9795090915209225e-05, (1.6471066739380144e-05, 2.2636148284319104e-05)),
+           (1.68930309738852e-05, (1.3816314562310694e-05, 1.9489957488013432e-05)),
+           (3.5979871174229454e-06, (0.0, 1.6071710973844602e-05)),
+           (2.0190901948207946e-05, (1.6765968028221495e-05, 2.311379153321561e-05)),
+           (1.83151373816498e-05, (1.5296291232076585e-05, 2.0902439789673094e-05)),
+           (1.5705344275477866e-05, (1.2579888002422484e-05, 1.830470145807021e-05)),
+           (1.529351564999451e-05, (1.231570774104084e-05, 1.7779386511084142e-05)),
+           (1.4513781544887365e-05, (1.1405112187701786e-05, 1.706526077888534e-05)),
+           (1.897230595125306e-05, (1.577031947847353e-05, 2.1706999096208182e-05))]
+
+    def rows(values):
+        out = []
+        for k, (v, ci) in enumerate(values):
+            r = _drift_row(f"sim:seed {11 + k}", 0.004, (0.00396, 0.00404))
+            r["gyro"] = {"random_walk": [v, None, None],
+                         "noise_terms": [{"terms": {"random_walk": {"ci68": list(ci)}}},
+                                         {"terms": {}}, {"terms": {}}]}
+            out.append(r)
+        return out
+
+    doc = summarise("drift", rows(est))
+    st = doc["statistics"]["gyro_random_walk_x"]
+    assert st["z_from"] == "mad" and (est[3][0] - st["median"]) / st["z_scale"] < -4.4
+    assert doc["outliers"] == []
+    tight = [*est[:3], (est[3][0], (est[3][0] - 3e-6, est[3][0] + 3e-6)), *est[4:]]
+    (o,) = summarise("drift", rows(tight))["outliers"]
+    assert o["board"] == "sim:seed 14" and o["robust_z"] < -4.4 and o["z_from"] == "mad"
+
+
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory) -> Path:
     """Four still boards of 300 s: three of the datasheet's noise (seeds 11–13: the finding's

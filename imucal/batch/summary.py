@@ -304,18 +304,27 @@ def summarise(command: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
                        "z_from": source}
         if z is None:
             continue  # every board the same value: no score, no outlier
+        assert scale is not None
         for (board, v), zi in zip(have, z, strict=True):
+            z_from = source
+            own_i = own_sigma[board].get(name)
+            if own_i is not None and own_i > scale:
+                # a board whose own 1σ is wider than the fleet's scale is not called abnormal
+                # for a distance its own estimate cannot resolve (a random walk of a short
+                # recording, ci68 0 … 1.6e-5 about 3.6e-6; finding T12-4): its distance in
+                # its own 1σ
+                zi, z_from = (v - med) / own_i, "sigma"
             if abs(zi) > OUTLIER_Z:
                 outliers.append({"board": board, "parameter": name, "value": v, "median": med,
-                                 "mad": mad, "robust_z": float(zi),
-                                 "z_from": stats[name]["z_from"]})
+                                 "mad": mad, "robust_z": float(zi), "z_from": z_from})
     return {"values": values, "boards": list(boards.values()), "outliers": outliers,
             "statistics": stats,
             "parameters": {n: UNITS.get(n.rsplit("_", 1)[0] if n[-2:] in ("_x", "_y", "_z")
                                         else n, "") for n in names},
             "outlier_rule": f"|0.6745·(x − median)/MAD| > {OUTLIER_Z} across ≥ {MIN_BOARDS} "
                             "boards (each board: the median of its sessions; MAD below the "
-                            "parameter's 1σ: (x − median)/1σ; MAD 0 or below "
+                            "parameter's 1σ: (x − median)/1σ, a board's own 1σ when wider; "
+                            "MAD 0 or below "
                             f"{AGREE_REL:g} of the values: (x − median)/(1.253314·MeanAD); "
                             "all equal: no outlier)"}
 
