@@ -119,6 +119,13 @@ class DriftSmootherSettings:
     rate_random_walk: float = 2.0e-5
     """The gyro's bias random walk besides the temperature, rad/s/√s (the MPU-6050 model of
     imucal.sim.sensor_model)."""
+    angle_random_walk_rad_per_sqrt_s: float = math.radians(0.005)
+    """The gyro's white noise density (rad/s/√Hz, the MPU-6050 datasheet's 0.005 deg/s/√Hz):
+    integrated, it turns frame I by a random walk of the angle, which the tilt between two
+    nodes holds besides what the bias integrates (θ's process noise, N²·Δt per axis). Over a
+    simulated flight's 120 s about 1 mrad; frame I integrated with the whole true bias moves
+    1.4–3.4 mrad between its first and last hover, which the 0.3 mrad hovers
+    (quasi_static_floor_rad) see. 0: none."""
     rest_block_s: float = 0.5
     """Block length of the batch means that weigh a rest's mean rate (:func:`_mean_variance`):
     long against the rest detector's and the DLPF's correlation, short enough for a few blocks
@@ -143,6 +150,13 @@ class DriftSmootherSettings:
     tolerance."""
     gyro_cross_axis_sigma: float = 0.02
     """Prior σ of the cross-axis terms (S off the diagonal): the datasheet's ±2 %."""
+    gyro_z_cross_axis_sigma: float = 1.0e-4
+    """Prior σ of S's z row off the diagonal (the x and y rates read on the sensor's z axis),
+    ≈ 0: those terms are not estimated. While a manoeuvre tilts the z axis — the only time
+    its bias shows in the tilt — S_zx·ω_x + S_zy·ω_y (2 % of a 1 rad/s roll: 20 mrad/s) is
+    confounded with the z bias (a flight's 1 mrad/s), and fitting them left the z bias's
+    temperature coefficient to the prior; the simulated flights' heading (issue 13) gains,
+    the drones keep what S does for them (module docstring)."""
     quasi_static_acc_mps2: float | None = 0.1
     """A stretch whose accelerometer holds one value — its 0.1 s means within this of their
     1 s window's mean, m/s² (vibration averaged out; a linear acceleration changing by more
@@ -155,10 +169,16 @@ class DriftSmootherSettings:
     quasi_static_min_s: float = 2.0
     """The shortest such stretch, s: four batch blocks of ``rest_block_s`` for the variance
     of its mean (:func:`_mean_variance`)."""
-    quasi_static_floor_rad: float = 1.0e-3
-    """Added in quadrature to such a node's σ (each axis), rad: a calibrated accelerometer's
-    residual bias, ≈ 1 mg, is a tilt error of 1 mrad that turns with the heading in frame I;
-    the nodes' own scale above it is the recording's, by EM (at least 1)."""
+    quasi_static_floor_rad: float = 3.0e-4
+    """Added in quadrature to such a node's σ (each axis), rad: what a hover's mean direction
+    misses the vertical by beyond its batch means — on the simulated flights (their
+    calibration exact) 0.30 mrad median, 0.61 mrad at the 90th percentile, against the
+    truth in frame I integrated with the whole true bias; the nodes' own scale above it is
+    the recording's, by EM (at least 1). It was 1 mrad, a calibrated accelerometer's residual
+    bias (≈ 1 mg): but that error is fixed in the sensor frame and turns with the heading in
+    frame I, which a floor independent from node to node does not model either way, and at
+    1 mrad the hovers weighed ≈ 10× less than they measure (EM's scale 0.70–0.80, held at 1;
+    with 0.3 mrad and the angle random walk 0.75–0.95)."""
 
     def __post_init__(self) -> None:
         if self.step_s is not None and not self.step_s > 0:
@@ -600,8 +620,8 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     rw = s.rate_random_walk ** 2
     # the constant parameters p: k (3, with a temperature), then the scale matrix S (9, row-major)
     prior_p = ([tempco_sigma] * 3 if use_t else []) + (
-        [s.gyro_scale_sigma if i == j else s.gyro_cross_axis_sigma
-         for i in range(3) for j in range(3)] if s.scale else [])
+        [s.gyro_scale_sigma if i == j else s.gyro_z_cross_axis_sigma if i == 2
+         else s.gyro_cross_axis_sigma for i in range(3) for j in range(3)] if s.scale else [])
     n_p = len(prior_p)
     ns = 6 + n_p
     i_k = 6 if use_t else None
@@ -710,6 +730,8 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         Q = np.zeros((J - 1, ns, ns))
         Q[:, 3:6, 3:6] = qh[:, None, None] * np.eye(3)
         Q[:, 0:3, 0:3] = qh[:, None, None] * (mc @ mc.transpose(0, 2, 1)) / 3.0
+        Q[:, 0:3, 0:3] += (s.angle_random_walk_rad_per_sqrt_s ** 2 * np.diff(tn))[:, None,
+                                                                                  None] * np.eye(3)
         Q[:, 0:3, 3:6] = qh[:, None, None] * mc / 2.0
         Q[:, 3:6, 0:3] = Q[:, 0:3, 3:6].transpose(0, 2, 1)
         P0 = np.zeros((ns, ns))

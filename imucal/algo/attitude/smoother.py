@@ -294,7 +294,7 @@ def _offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: f
     del bias, sigma  # not held while the drift smoother runs (memory, issue 19 item 5)
     tr = drift_trajectory(gyro, accel, t, rate_hz, guess, rest, turns, s.tau_s,
                           np.full(3, math.radians(qs.bias_sigma_init_dps)),
-                          math.radians(qs.bias_tempco_dps_per_c), temp, s.drift)
+                          math.radians(qs.bias_tempco_dps_per_c) / math.sqrt(3.0), temp, s.drift)
     return tr, None, turns, tr.scale
 
 
