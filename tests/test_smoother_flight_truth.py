@@ -71,3 +71,26 @@ def test_a_climb_while_yawing_is_not_a_turn_flight_seed_27(fused):
     inc = inclination_rmse_deg(r.q, d.truth_q, None)
     inc_o = inclination_rmse_deg(ro.q, d.truth_q, None)
     assert inc <= inc_o, (inc, inc_o)  # was 1.038° against 0.415°
+
+
+def test_the_heading_of_eight_held_out_flights_seeds_28_to_35(fused):
+    """The z bias, which only the tilt a manoeuvre gives it shows (issue 13): the hovers
+    weighed as they measure (0.3 mrad: quasi_static_floor_rad), S's z-row cross-axis terms,
+    which are confounded with it exactly then, not estimated (gyro_z_cross_axis_sigma), and
+    the temperature coefficient's prior the uniform's σ within the bound: flight seeds 28–35
+    (held out from the tuning) summed yaw 18.2° → 12.9° (offline VQF 19.0°); seed 31, its
+    temperature coefficient found with the wrong sign before, 3.36° → 0.55° (0.65°); every
+    inclination still ≤ offline VQF's."""
+    from imucal.analysis.fuse import inclination_rmse_deg
+
+    total = 0.0
+    for seed in range(28, 36):
+        d, _, r = fused(seed, "smoother")
+        _, _, ro = fused(seed, "vqf-offline")
+        yaw = _yaw_drift_deg(r.q, d.truth_q)
+        total += yaw
+        if seed == 31:
+            assert yaw < 1.0, yaw  # was 3.36°
+        assert inclination_rmse_deg(r.q, d.truth_q, None) <= inclination_rmse_deg(
+            ro.q, d.truth_q, None), seed
+    assert total < 15.0, total  # was 18.2°

@@ -125,7 +125,8 @@ class DriftSmootherSettings:
     nodes holds besides what the bias integrates (θ's process noise, N²·Δt per axis). Over a
     simulated flight's 120 s about 1 mrad; frame I integrated with the whole true bias moves
     1.4–3.4 mrad between its first and last hover, which the 0.3 mrad hovers
-    (quasi_static_floor_rad) see. 0: none."""
+    (quasi_static_floor_rad) see. The rests' own density is taken when it is larger (a
+    noisier gyro: tests/test_drift_smoother.py's 3e-4 rad/s/√Hz). 0: none."""
     rest_block_s: float = 0.5
     """Block length of the batch means that weigh a rest's mean rate (:func:`_mean_variance`):
     long against the rest detector's and the DLPF's correlation, short enough for a few blocks
@@ -668,6 +669,18 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     qs_nodes = np.searchsorted(nodes, [(a + z - 1) // 2 for a, z in qs_runs]).astype(int)
     qs_starts = np.array([a for a, _ in qs_runs], np.int64)
     rest_nodes = sorted(rest_parts)
+    # the angle random walk: the datasheet's, or the rests' own when they say more (a rest's
+    # batch-means variance of its mean times its length is the rate noise's density², the
+    # median over the rests; a gyro noisier than the datasheet's would otherwise have the
+    # hovers, at quasi_static_floor_rad, trusted beyond what frame I holds between them)
+    arw2 = s.angle_random_walk_rad_per_sqrt_s ** 2
+    if arw2 > 0 and rest_parts:
+        dens = []
+        for _a, _z, parts in rest_parts.values():
+            sel = np.concatenate([np.arange(b, e) for b, e in parts])
+            dens.append(float(np.mean(_mean_variance(gyro[sel], rate_hz, s.rest_block_s)))
+                        * len(sel) / rate_hz)
+        arw2 = max(arw2, float(np.median(dens)))
     # the low-pass of the samples clear of turns (normalised convolution, _lowpass_i): a node
     # measures where at least half its low-pass is such samples, its σ² the recording's over
     # that fraction
@@ -730,8 +743,7 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         Q = np.zeros((J - 1, ns, ns))
         Q[:, 3:6, 3:6] = qh[:, None, None] * np.eye(3)
         Q[:, 0:3, 0:3] = qh[:, None, None] * (mc @ mc.transpose(0, 2, 1)) / 3.0
-        Q[:, 0:3, 0:3] += (s.angle_random_walk_rad_per_sqrt_s ** 2 * np.diff(tn))[:, None,
-                                                                                  None] * np.eye(3)
+        Q[:, 0:3, 0:3] += (arw2 * np.diff(tn))[:, None, None] * np.eye(3)
         Q[:, 0:3, 3:6] = qh[:, None, None] * mc / 2.0
         Q[:, 3:6, 0:3] = Q[:, 0:3, 3:6].transpose(0, 2, 1)
         P0 = np.zeros((ns, ns))
