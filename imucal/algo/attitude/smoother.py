@@ -156,7 +156,8 @@ class SmootherSettings:
     assumes: it turns rotation into drift of frame I."""
     bias: QuaternionFilterSettings = QuaternionFilterSettings(turn_horizontal=True)
     """The filter run both ways for the rests and turns (and, with drift=None, the bias); its
-    bias prior, drift and temperature coefficient bound are the drift smoother's too. Its
+    bias prior, drift and temperature coefficient bound are the drift smoother's too (the
+    bound's uniform σ, bound/√3, as the filter's own prior: drift_smoother's docstring). Its
     turns need the accelerometer's excess horizontal (``turn_horizontal``, as the
     `quaternion` method's do): without it flight seed 27's climb while yawing (80.7–85.8 s)
     was taken for a coordinated turn and its accelerometer left out, inclination RMSE 1.038°
