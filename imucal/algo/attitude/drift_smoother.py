@@ -69,7 +69,10 @@ down to 0.1 (their σ with the floor, 1.0–1.6 mrad, is 2–3× their residuals
 temperature coefficient's σ the bound/√3: flights 14/20, 32.0° and 26/32, 46.7° — but the
 simulated drones (seeds 0–11, 1.5 g) 71.0° → 94.1° (seeds 4, 5: 4.2° → 8.0°, 4.0° → 17.1°).
 The flights' gain is S gone; the drones (mean rates of 2–4 deg/s) lose it, though S is fitted
-there at 1–1.5 % where the truth is exact: S stands in for something the model lacks, open.
+there at 1–1.5 % where the truth is exact: S stands in for something the model lacks, open
+(not the gyro's own: its 2 s means less the body-frame truth and the whole bias regress on
+the rate with every term within 0.4 % on drone seeds 0, 4, 5 and flight seeds 12, 31, the
+largest antisymmetric, as a delay's would be; so frame I's or the accelerometer's side).
 S at 0.5 % with the other three: drones 76.4°, flights 12/20, 38.0°; S the datasheet's with
 the other three: drones 71.3°, flights 13/20, 38.8°; S's diagonal only, 1 % (drones 0–5):
 56.3° against 44.1°. On flights 0–19 alone (with S the datasheet's unless said): the
