@@ -28,9 +28,12 @@ later, including the part that is vertical at times and turns the heading. The s
 a temperature only), S the gyro's scale and cross-axis errors (constant), is estimated from the
 whole recording, forward and backward. Priors and process noise are the sensor's: the bias
 prior without an alignment and the temperature coefficient bound of
-:class:`QuaternionFilterSettings`, the gyro's rate random walk (without a temperature the
-thermal drift is not modelled: the rests still put the bias where they are), the datasheet's
-scale and cross-axis tolerances. S is there because while the sensor turns S·ω tilts frame I
+:class:`QuaternionFilterSettings` (the smoother passes the uniform's σ within it, bound/√3,
+as the quaternion filter's prior is), the gyro's rate random walk (without a temperature the
+thermal drift is not modelled: the rests still put the bias where they are) and its angle
+random walk in θ (the datasheet's noise density, or the rests' when larger), the datasheet's
+scale and cross-axis tolerances (but S's z row off the diagonal held at zero:
+``gyro_z_cross_axis_sigma``). S is there because while the sensor turns S·ω tilts frame I
 like a bias: without it BROAD's hand-held rotations moved the bias by 6 mrad/s between two
 rests that agree. It is a nuisance, not applied to the attitude (applied, it cost inclination
 on the simulated flights, whose gyro is calibrated, and on BROAD's fast trials). The
@@ -66,7 +69,10 @@ down to 0.1 (their σ with the floor, 1.0–1.6 mrad, is 2–3× their residuals
 temperature coefficient's σ the bound/√3: flights 14/20, 32.0° and 26/32, 46.7° — but the
 simulated drones (seeds 0–11, 1.5 g) 71.0° → 94.1° (seeds 4, 5: 4.2° → 8.0°, 4.0° → 17.1°).
 The flights' gain is S gone; the drones (mean rates of 2–4 deg/s) lose it, though S is fitted
-there at 1–1.5 % where the truth is exact: S stands in for something the model lacks, open.
+there at 1–1.5 % where the truth is exact: S stands in for something the model lacks, open
+(not the gyro's own: its 2 s means less the body-frame truth and the whole bias regress on
+the rate with every term within 0.4 % on drone seeds 0, 4, 5 and flight seeds 12, 31, the
+largest antisymmetric, as a delay's would be; so frame I's or the accelerometer's side).
 S at 0.5 % with the other three: drones 76.4°, flights 12/20, 38.0°; S the datasheet's with
 the other three: drones 71.3°, flights 13/20, 38.8°; S's diagonal only, 1 % (drones 0–5):
 56.3° against 44.1°. On flights 0–19 alone (with S the datasheet's unless said): the
@@ -76,6 +82,59 @@ free below 1 alone 14/20, 36.3°; never abstaining on the constants (abstain_rat
 (abstain_ratio 0.2, the rest as kept) 13/20, 39.9°; a rate constant in frame I as three
 more states (the Earth's, 7.3e-5 rad/s) on top of the calibrated priors 12/20, 34.6° against
 32.5° without.
+
+Kept (issue 13, smooth12): the hovers at 0.3 mrad (``quasi_static_floor_rad``, was 1 mrad),
+the angle random walk in θ's process noise (``angle_random_walk_rad_per_sqrt_s``), S's z-row
+cross-axis terms not estimated (``gyro_z_cross_axis_sigma``) and the temperature
+coefficient's prior σ = bound/√3 (smoother._offline_bias). Why: the quaternion filter knew
+the flight's z-bias change (end − start) better than this smoother on 36/52 seeds (sign test
+p = 0.008; mean error 0.44 against 0.57 mrad/s) though it is causal. The flight's heading is
+its z bias (∫ the vertical bias error reproduces every seed's yaw within 0.1–0.3°), and that
+is the still start's plus k_z·ΔT (0.5 °C of warming; c's random walk is 0.22 mrad/s over the
+flight): k_z's posterior σ was 1.1–2.6 mrad/s/°C against the prior's 2.79 and the drawn
+coefficients' RMS 1.6, its error RMS 1.36 (x 0.51, y 0.56). The hovers measure the vertical
+to 0.30 mrad (median; 90 %: 0.61) against the truth but were weighed at ≥ 1 mrad; frame I
+integrated with the whole true bias wanders 1.4–3.4 mrad between the first and last hover,
+which Q did not hold; and while a manoeuvre tilts the z axis, the only time its bias is seen,
+S_zx·ω_x + S_zy·ω_y (prior 2 %) is confounded with it. Figures (smoother yaw ≤ offline
+VQF's, summed yaw; flights 0–19 tuned, 20–51 held out, 52–83 fresh simulations used only at
+the end; drones seeds 0–11 at 1.5 g; inclination ≤ offline VQF's on every flight throughout,
+each seed's within ±0.004°): before 13/20 39.1°, 22/32 57.3°, 23/32 50.5°, drones 71.0°;
+kept 13/20 36.9°, 25/32 48.7°, 24/32 50.4°, drones 69.9°; BROAD 5/10 trials, mean 0.5376°
+(0.5378° before), the same trials. With the datasheet's random walk only (not the rests'):
+25/32 48.6°, 25/32 48.7°, drones 70.0°, but the synthetic hovering test's gyro (3.5e-4
+rad/s/√Hz) then trusts the hovers beyond what frame I holds (its seed 2 0.28° against 0.18°
+without hovers). The losses left (0, 2, 3, 6, 7, 10, 12; 22, 24, 27, 32, 36, 40, 48) are within
+the smoother's own heading σ (∫σ_z dt, 2.3–5.0°; before, every losing seed within 1.21σ):
+offline VQF's yaw on the seeds it wins is 0.27σ, on the others 0.84σ — they are the seeds
+where it happens to be right, and per seed ≤ offline VQF is not reachable with what the
+recording holds about k_z; the smoother told the true k is (44/52).
+
+Tried with them and not kept (same figures: 0–19, 20–51, 52–83 where run, drones):
+
+  * the floor at 0.3 mrad alone: 13/20 36.7°, 20/32 52.3°, 22/32 48.6°, 71.0°; with the
+    angle random walk: 13/20 36.7°, 19/32 52.9°, 71.1°; the random walk alone (1 mrad floor):
+    13/20 39.2°, 22/32 57.1°, 71.1° (the floor hides it); twice the datasheet's: 12/20 41.4°;
+  * the floor at the quaternion filter's anchors' 0.65 mrad with the rest kept: 13/20 38.5°,
+    25/32 56.4°;
+  * the tempco σ bound/√3 alone: 13/20 38.9°, 23/32 68.0° (z abstains on 37/52 then), 71.3°;
+    and never abstaining (abstain_ratio 1.01): 13/20 37.4°, 25/32 60.0°, 73.6°; the kept set
+    without the /√3: 11/20 39.8°, 22/32 49.3°, 69.8°;
+  * the kept set and never abstaining: 12/20 36.7°, 26/32 49.2°, 24/32 46.2°, 70.9°; without
+    S's z row held: 14/20 35.2°, 21/32 51.2°, 23/32 46.7°, 73.7°; then S's diagonal at
+    0.5 %: 13/20 34.2°, 22/32 50.4°, 71.8°; then no S at all: 11/20 32.9°, 25/32 44.3°, but
+    drones 91.7° (the quaternion filter's z trend matched, 23/52, with the flights' S gone);
+  * S's z row held alone: 12/20 41.5°, 24/32 53.4°, 23/32 46.3°, 69.8°; no S alone: 12/20
+    36.6°, 23/32 53.2°, 77.2°; S's diagonal at 0.5 % alone: 15/20 36.1°, 20/32 54.6°, 75.4°;
+    S's cross-axis at 0.5 % alone: 14/20 40.0°;
+  * the quaternion filter's bias random walk (5.2e-5 rad/s/√s): 12/20 39.6°; with the floor
+    and the angle random walk 11/20 39.1°; 1e-4: 10/20 43.3°;
+  * Gaussian node residuals (accel_dof None): 14/20 40.4°; no quasi-static nodes: 10/20
+    43.8°; no grid nodes where there are hovers: 13/20 41.0° (with the floor and the random
+    walk 11/20 39.0°).
+The per-seed count moves by 2–3 between variants whose summed yaw differs by under a degree:
+seeds 20–51 were looked at for about fifteen variants before the choice, 52–83 only for the
+last six.
 """
 
 from __future__ import annotations
@@ -119,6 +178,14 @@ class DriftSmootherSettings:
     rate_random_walk: float = 2.0e-5
     """The gyro's bias random walk besides the temperature, rad/s/√s (the MPU-6050 model of
     imucal.sim.sensor_model)."""
+    angle_random_walk_rad_per_sqrt_s: float = math.radians(0.005)
+    """The gyro's white noise density (rad/s/√Hz, the MPU-6050 datasheet's 0.005 deg/s/√Hz):
+    integrated, it turns frame I by a random walk of the angle, which the tilt between two
+    nodes holds besides what the bias integrates (θ's process noise, N²·Δt per axis). Over a
+    simulated flight's 120 s about 1 mrad; frame I integrated with the whole true bias moves
+    1.4–3.4 mrad between its first and last hover, which the 0.3 mrad hovers
+    (quasi_static_floor_rad) see. The rests' own density is taken when it is larger (a
+    noisier gyro: tests/test_drift_smoother.py's 3e-4 rad/s/√Hz). 0: none."""
     rest_block_s: float = 0.5
     """Block length of the batch means that weigh a rest's mean rate (:func:`_mean_variance`):
     long against the rest detector's and the DLPF's correlation, short enough for a few blocks
@@ -143,6 +210,13 @@ class DriftSmootherSettings:
     tolerance."""
     gyro_cross_axis_sigma: float = 0.02
     """Prior σ of the cross-axis terms (S off the diagonal): the datasheet's ±2 %."""
+    gyro_z_cross_axis_sigma: float = 1.0e-4
+    """Prior σ of S's z row off the diagonal (the x and y rates read on the sensor's z axis),
+    ≈ 0: those terms are not estimated. While a manoeuvre tilts the z axis — the only time
+    its bias shows in the tilt — S_zx·ω_x + S_zy·ω_y (2 % of a 1 rad/s roll: 20 mrad/s) is
+    confounded with the z bias (a flight's 1 mrad/s), and fitting them left the z bias's
+    temperature coefficient to the prior; the simulated flights' heading (issue 13) gains,
+    the drones keep what S does for them (module docstring)."""
     quasi_static_acc_mps2: float | None = 0.1
     """A stretch whose accelerometer holds one value — its 0.1 s means within this of their
     1 s window's mean, m/s² (vibration averaged out; a linear acceleration changing by more
@@ -155,10 +229,16 @@ class DriftSmootherSettings:
     quasi_static_min_s: float = 2.0
     """The shortest such stretch, s: four batch blocks of ``rest_block_s`` for the variance
     of its mean (:func:`_mean_variance`)."""
-    quasi_static_floor_rad: float = 1.0e-3
-    """Added in quadrature to such a node's σ (each axis), rad: a calibrated accelerometer's
-    residual bias, ≈ 1 mg, is a tilt error of 1 mrad that turns with the heading in frame I;
-    the nodes' own scale above it is the recording's, by EM (at least 1)."""
+    quasi_static_floor_rad: float = 3.0e-4
+    """Added in quadrature to such a node's σ (each axis), rad: what a hover's mean direction
+    misses the vertical by beyond its batch means — on the simulated flights (their
+    calibration exact) 0.30 mrad median, 0.61 mrad at the 90th percentile, against the
+    truth in frame I integrated with the whole true bias; the nodes' own scale above it is
+    the recording's, by EM (at least 1). It was 1 mrad, a calibrated accelerometer's residual
+    bias (≈ 1 mg): but that error is fixed in the sensor frame and turns with the heading in
+    frame I, which a floor independent from node to node does not model either way, and at
+    1 mrad the hovers weighed ≈ 10× less than they measure (EM's scale 0.70–0.80, held at 1;
+    with 0.3 mrad and the angle random walk 0.75–0.95)."""
 
     def __post_init__(self) -> None:
         if self.step_s is not None and not self.step_s > 0:
@@ -600,8 +680,8 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     rw = s.rate_random_walk ** 2
     # the constant parameters p: k (3, with a temperature), then the scale matrix S (9, row-major)
     prior_p = ([tempco_sigma] * 3 if use_t else []) + (
-        [s.gyro_scale_sigma if i == j else s.gyro_cross_axis_sigma
-         for i in range(3) for j in range(3)] if s.scale else [])
+        [s.gyro_scale_sigma if i == j else s.gyro_z_cross_axis_sigma if i == 2
+         else s.gyro_cross_axis_sigma for i in range(3) for j in range(3)] if s.scale else [])
     n_p = len(prior_p)
     ns = 6 + n_p
     i_k = 6 if use_t else None
@@ -648,6 +728,18 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
     qs_nodes = np.searchsorted(nodes, [(a + z - 1) // 2 for a, z in qs_runs]).astype(int)
     qs_starts = np.array([a for a, _ in qs_runs], np.int64)
     rest_nodes = sorted(rest_parts)
+    # the angle random walk: the datasheet's, or the rests' own when they say more (a rest's
+    # batch-means variance of its mean times its length is the rate noise's density², the
+    # median over the rests; a gyro noisier than the datasheet's would otherwise have the
+    # hovers, at quasi_static_floor_rad, trusted beyond what frame I holds between them)
+    arw2 = s.angle_random_walk_rad_per_sqrt_s ** 2
+    if arw2 > 0 and rest_parts:
+        dens = []
+        for _a, _z, parts in rest_parts.values():
+            sel = np.concatenate([np.arange(b, e) for b, e in parts])
+            dens.append(float(np.mean(_mean_variance(gyro[sel], rate_hz, s.rest_block_s)))
+                        * len(sel) / rate_hz)
+        arw2 = max(arw2, float(np.median(dens)))
     # the low-pass of the samples clear of turns (normalised convolution, _lowpass_i): a node
     # measures where at least half its low-pass is such samples, its σ² the recording's over
     # that fraction
@@ -710,6 +802,7 @@ def drift_trajectory(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz
         Q = np.zeros((J - 1, ns, ns))
         Q[:, 3:6, 3:6] = qh[:, None, None] * np.eye(3)
         Q[:, 0:3, 0:3] = qh[:, None, None] * (mc @ mc.transpose(0, 2, 1)) / 3.0
+        Q[:, 0:3, 0:3] += (arw2 * np.diff(tn))[:, None, None] * np.eye(3)
         Q[:, 0:3, 3:6] = qh[:, None, None] * mc / 2.0
         Q[:, 3:6, 0:3] = Q[:, 0:3, 3:6].transpose(0, 2, 1)
         P0 = np.zeros((ns, ns))

@@ -156,7 +156,8 @@ class SmootherSettings:
     assumes: it turns rotation into drift of frame I."""
     bias: QuaternionFilterSettings = QuaternionFilterSettings(turn_horizontal=True)
     """The filter run both ways for the rests and turns (and, with drift=None, the bias); its
-    bias prior, drift and temperature coefficient bound are the drift smoother's too. Its
+    bias prior, drift and temperature coefficient bound are the drift smoother's too (the
+    bound's uniform σ, bound/√3, as the filter's own prior: drift_smoother's docstring). Its
     turns need the accelerometer's excess horizontal (``turn_horizontal``, as the
     `quaternion` method's do): without it flight seed 27's climb while yawing (80.7–85.8 s)
     was taken for a coordinated turn and its accelerometer left out, inclination RMSE 1.038°
@@ -294,7 +295,7 @@ def _offline_bias(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, rate_hz: f
     del bias, sigma  # not held while the drift smoother runs (memory, issue 19 item 5)
     tr = drift_trajectory(gyro, accel, t, rate_hz, guess, rest, turns, s.tau_s,
                           np.full(3, math.radians(qs.bias_sigma_init_dps)),
-                          math.radians(qs.bias_tempco_dps_per_c), temp, s.drift)
+                          math.radians(qs.bias_tempco_dps_per_c) / math.sqrt(3.0), temp, s.drift)
     return tr, None, turns, tr.scale
 
 
