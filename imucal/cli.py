@@ -90,8 +90,9 @@ def _guarded(application: typer.Typer) -> None:
     """Wrap every command, those of groups too, once:
     - NaN and ±infinity in its number options are refused (``non_finite_option``) before it
       reads anything, as a usage error: one line, exit code 2;
-    - Ctrl-C inside it reaches the error boundary as :class:`Interrupted` (Typer would turn a
-      KeyboardInterrupt into a silent exit 130), and a write to a pipe whose reader has gone
+    - Ctrl-C (or SIGTERM, :class:`imucal.errors.Terminated`) inside it reaches the error
+      boundary as :class:`Interrupted` (Typer would turn a KeyboardInterrupt into a silent
+      exit 130), and a write to a pipe whose reader has gone
       as :class:`OutputPipeClosed` (click would end with exit code 1)."""
     import functools
 
@@ -374,12 +375,15 @@ def _click_exceptions():
 
 
 def _interrupted(kept: str) -> None:
-    """The one line for Ctrl-C: what was kept (the command's words, or that no output is left
-    half-written), and exit code 130 (128 + SIGINT, as shells report it)."""
-    from imucal.errors import NOTHING_HALF_WRITTEN
+    """The one line for Ctrl-C or SIGTERM: what was kept (the command's words, or that no
+    output is left half-written), and exit code 130 (128 + SIGINT, as shells report it), 143
+    after SIGTERM (128 + SIGTERM; imucal.errors.interrupt_exit_code)."""
+    from imucal.errors import NOTHING_HALF_WRITTEN, interrupt_exit_code
 
+    if "imucal.io.output" in sys.modules:  # a temporary a thread still held (none, as a rule)
+        sys.modules["imucal.io.output"].remove_temporaries()
     print(f"imucal: interrupted; {_one_line(kept or NOTHING_HALF_WRITTEN)}", file=sys.stderr)
-    sys.exit(130)
+    sys.exit(interrupt_exit_code())
 
 
 CLOSED_PIPE_EXIT = 141
@@ -412,6 +416,18 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
 
 
 def main() -> None:
+    """Entry point (:func:`_main`), SIGTERM taken as Ctrl-C while it runs (docs/conventions.md
+    §3: the same clean-up and line, exit code 143; imucal.errors.Terminated)."""
+    from imucal.errors import install_sigterm, restore_sigterm
+
+    before = install_sigterm()
+    try:
+        _main()
+    finally:
+        restore_sigterm(before)
+
+
+def _main() -> None:
     """Entry point: user errors become one line on stderr and exit code 2, never a traceback.
 
     The boundary (docs/conventions.md §3): ImucalError and usage errors are one line with exit

@@ -537,7 +537,7 @@ def test_sigterm_stops_cleanly_with_a_valid_file(tmp_path):
 
     out = tmp_path / "term.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "imucal", "capture", "--source", "sim",
-                             "--duration", "60", "-o", str(out)], stdout=subprocess.PIPE,
+                             "-o", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     for _ in range(300):  # the file exists once the capture runs (start-up may be slow)
         if out.exists():
@@ -546,7 +546,9 @@ def test_sigterm_stops_cleanly_with_a_valid_file(tmp_path):
     time.sleep(2.0)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=30)
-    assert proc.returncode == 0 and "stopped" in stdout, stderr
+    # open-ended: SIGTERM is the stop button, as Ctrl-C (a --duration cut short by it is
+    # interrupted, exit 143: tests/test_sigterm.py)
+    assert proc.returncode == 0 and "stopped (SIGTERM)" in stdout, stderr
     s = read_session(out)
     assert not s.truncated and 20 < s.samples < 6000
     assert not os.path.exists(str(out) + ".tmp")

@@ -619,8 +619,8 @@ def test_replay_exits_in_bounded_time_whatever_the_viewer_does(short_1khz, viewe
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
 def test_replay_waiting_for_a_viewer_stops_at_once_on_a_signal(short_1khz, sig):
     """Nobody subscribes (a viewer connected with no panel open never does): the replay says
-    what it waits for, and SIGTERM (status 0, saying it stopped) or Ctrl-C (status 130) end it
-    within a bound; the session is untouched."""
+    what it waits for, and Ctrl-C (status 130) or SIGTERM (taken as Ctrl-C, status 143:
+    docs/conventions.md §3) end it within a bound; the session is untouched."""
     import signal
 
     before = short_1khz.read_bytes()
@@ -628,12 +628,12 @@ def test_replay_waiting_for_a_viewer_stops_at_once_on_a_signal(short_1khz, sig):
     time.sleep(1.0)
     t0 = time.monotonic()
     p.send_signal(getattr(signal, sig))
-    out, err = finish(p, timeout=30, status=0 if sig == "SIGTERM" else 130)
+    out, err = finish(p, timeout=30, status=143 if sig == "SIGTERM" else 130)
     wall = time.monotonic() - t0
     assert wall < 6, f"{sig}: {wall:.1f} s to exit"
     assert "waiting for a viewer to subscribe" in " ".join(out.split())
-    if sig == "SIGTERM":
-        assert "stopped after 0 of" in " ".join(err.split())
+    assert err.endswith(f"imucal: interrupted; {short_1khz} is unchanged (a replay writes "
+                        "nothing)\n"), err
     assert short_1khz.read_bytes() == before
 
 

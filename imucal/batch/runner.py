@@ -187,6 +187,9 @@ def _run_on_dask(task: Callable[..., dict[str, Any]], command: str,
             n = settings.workers or os.cpu_count() or 1
             cluster = start_local_cluster(n)
             client = Client(cluster)
+            from imucal.batch.worker_signals import CleanUpOnTerm
+
+            client.register_plugin(CleanUpOnTerm())  # a stopped worker leaves no .part (T12-2)
             where = {"kind": "local", "workers": n}
         try:
             if where["kind"] == "scheduler":

@@ -14,7 +14,7 @@ from rich.markup import escape
 
 from imucal.commands import _live
 from imucal.commands.common import RosImuFlag, console, warn
-from imucal.errors import ImucalError, Interrupted
+from imucal.errors import ImucalError, Interrupted, note_signal, terminated
 from imucal.sim.scenarios import Scenario
 
 
@@ -175,8 +175,9 @@ def capture_cmd(
 
     stopping = {"flag": False}
 
-    def on_signal(signum, frame):
-        stopping["flag"] = True
+    def on_signal(signum, frame):  # SIGTERM is Ctrl-C (docs/conventions.md §3), taken at the
+        stopping["flag"] = True  # loop's next check so that no chunk is cut mid-write
+        note_signal(signum)
 
     try:
         view = None if live_settings is None else _live.start(
@@ -228,12 +229,15 @@ def capture_cmd(
         held.close()
     for e in dict.fromkeys(stats.events):
         warn(e)
-    # Ctrl-C is the stop button of an open-ended capture; it cuts short one with an end (a
-    # --duration, the guided poses, a warm-up's span), and that is an interruption
+    if stats.ended_by == "stopped" and terminated():  # SIGTERM's stop is Ctrl-C's (T12-2)
+        stats.ended_by = "interrupted"
+    # Ctrl-C (or SIGTERM) is the stop button of an open-ended capture; it cuts short one with
+    # an end (a --duration, the guided poses, a warm-up's span), and that is an interruption
     cut_short = stats.ended_by == "interrupted" and (duration is not None or
                                                      guided_name is not None)
     how = {"duration": "duration reached", "stopped": "stopped",
-           "interrupted": "interrupted" if cut_short else "stopped (Ctrl-C)",
+           "interrupted": "interrupted" if cut_short else
+           "stopped (SIGTERM)" if terminated() else "stopped (Ctrl-C)",
            "done": "all poses recorded"}.get(stats.ended_by, stats.ended_by)
     if stats.ended_by.startswith("device gone"):
         warn(f"the device disconnected ({stats.ended_by[13:]}); the file holds everything "

@@ -10,7 +10,7 @@ import typer
 
 from imucal.commands import _live
 from imucal.commands.common import console, warn
-from imucal.errors import ImucalError, Interrupted
+from imucal.errors import ImucalError, Interrupted, note_signal, terminated
 
 
 def replay_cmd(
@@ -65,12 +65,15 @@ def replay_cmd(
                        total_samples=s.samples, with_truth=s.truth is not None)
     stopping = {"flag": False}
 
-    def on_signal(signum, frame):
+    def on_signal(signum, frame):  # SIGTERM is Ctrl-C (docs/conventions.md §3)
         stopping["flag"] = True
+        note_signal(signum)
 
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
         st = _run(view, s, speed, wait, stopping, replay)
+        if terminated():
+            raise KeyboardInterrupt
     except KeyboardInterrupt:
         raise Interrupted(f"{session} is unchanged (a replay writes nothing)") from None
     finally:

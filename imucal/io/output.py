@@ -400,6 +400,21 @@ def refuse_existing(name: str, path: str | Path, force: bool, what: str = "sessi
                           f"another name, or add --force to replace the {what}")
 
 
+_WRITING: set[Path] = set()
+"""The temporaries :func:`atomic_output` has open in this process (a worker thread's too)."""
+
+
+def remove_temporaries() -> None:
+    """Remove every temporary :func:`atomic_output` has open in this process: what a signal's
+    handler does when the ``with`` blocks holding them cannot clean up themselves (a batch's
+    Dask worker, whose tasks run in threads the signal never reaches; the error boundary, after
+    an interruption). The targets are untouched."""
+    for tmp in list(_WRITING):
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        _WRITING.discard(tmp)
+
+
 def temporary_name(path: Path) -> Path:
     """A hidden, unique name beside ``path`` that keeps its suffix (writers that choose a
     format or compression by the suffix behave the same)."""
@@ -438,6 +453,7 @@ def atomic_output(path: str | Path, replace: bool = True, name: str = "-o",
             raise ImucalError(describe_os_error(exc, path)) from None
         return
     tmp = temporary_name(path)
+    _WRITING.add(tmp)
     try:
         yield tmp
         if not tmp.exists():  # the writer wrote nothing
@@ -459,6 +475,8 @@ def atomic_output(path: str | Path, replace: bool = True, name: str = "-o",
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+    finally:
+        _WRITING.discard(tmp)
 
 
 def _link_into_place(tmp: Path, path: Path, name: str, what: str) -> None:
