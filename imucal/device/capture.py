@@ -3,9 +3,10 @@ Ctrl-C/SIGTERM or the device vanishing, with live statistics and guided pose cap
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -70,6 +71,21 @@ class CaptureStats:
     poses: int = 0
     restarts: int = 0
     """Times the device restarted mid-capture (its counter and clock began again)."""
+    write_error: OSError | None = None
+    """Writing the file failed (a full disk, session 12 T12-3): the recording ended there, its
+    file left without its summary (:class:`WriteFailed`); ``ended_by`` is "write failed"."""
+    flushed_samples: int = 0
+    flushed_device_s: float = 0.0
+    """Samples (and their device time) in the file at its last flush to disk: what a file
+    left unclosed holds at least."""
+
+
+class WriteFailed(Exception):
+    """An OS error writing the session (:attr:`CaptureStats.write_error`)."""
+
+    def __init__(self, error: OSError) -> None:
+        super().__init__(str(error))
+        self.error = error
 
 
 SEEN_SAMPLES = 256
@@ -132,9 +148,11 @@ class Recorder:
         if not ch.temperature and not self.no_temperature:  # (T9-19) marked once, at once
             from imucal.session.model import CAPTURE_METADATA, NO_TEMPERATURE
 
-            self.writer.add_metadata(CAPTURE_METADATA, {"temperature": NO_TEMPERATURE})
+            with _writing():
+                self.writer.add_metadata(CAPTURE_METADATA, {"temperature": NO_TEMPERATURE})
             self.no_temperature = True
-        self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
+        with _writing():
+            self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
         self.stats.samples += n
         if self.first_dev is None:
             self.first_dev = int(ch.device_time_us[0])
@@ -158,7 +176,10 @@ class Recorder:
             self.recent_n -= len(self.recent.popleft())
         self.stats.still = self.is_still()
         if now - self.last_flush >= self.flush_s:
-            self.writer.flush(sync=True)
+            with _writing():
+                self.writer.flush(sync=True)
+            self.stats.flushed_samples = self.stats.samples
+            self.stats.flushed_device_s = self.stats.device_s
             self.last_flush = now
         self.stats.elapsed_s = now - self.t0
         if self.observer is not None:
@@ -232,11 +253,58 @@ class Recorder:
         return still(r, self.config)
 
     def pose(self, pose: Pose) -> None:
-        self.writer.write_pose(pose, time.time_ns())
+        with _writing():
+            self.writer.write_pose(pose, time.time_ns())
         self.stats.poses += 1
 
     def close(self) -> None:
-        self.writer.close()
+        """Close the file with its summary; when writing fails (now or before: a full disk)
+        leave it as it is, unclosed (``imucal repair`` completes it), and say so in the
+        statistics."""
+        if self.stats.write_error is None:
+            try:
+                self.writer.flush(sync=True)  # the samples first, then the summary
+                self.stats.flushed_samples = self.stats.samples
+                self.stats.flushed_device_s = self.stats.device_s
+                self.writer.close()
+                return
+            except OSError as exc:
+                self.failed(exc)
+        with contextlib.suppress(OSError):  # its buffer, which did not fit either
+            self.writer.abort()
+
+    def failed(self, exc: OSError) -> None:
+        self.stats.write_error = exc
+        self.stats.ended_by = "write failed"
+
+
+def write_failure(path: Path, stats: CaptureStats) -> str:
+    """The one line for a capture whose file could not be written on (``stats.write_error``,
+    a full disk): the file, what was recorded and what it holds, and the way to a complete
+    file (docs/conventions.md §3: a capture cut short names its saved file)."""
+    import errno
+
+    from imucal.io.output import describe_os_error
+
+    exc = stats.write_error
+    assert exc is not None
+    reason = describe_os_error(exc, path).split(": ", 1)[-1].split(" (")[0]
+    full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+    return (f"{path}: {reason} after {stats.samples:,} samples ({stats.device_s:.1f} s) were "
+            f"recorded; the file holds them up to its last flush to disk (at least "
+            f"{stats.flushed_samples:,} samples, {stats.flushed_device_s:.1f} s) but has no "
+            f"summary: {'free space or ' if full else ''}run `imucal repair {path} -o "
+            f"FIXED.mcap` (FIXED.mcap on a disk with room) for a complete file")
+
+
+@contextlib.contextmanager
+def _writing() -> Iterator[None]:
+    """The session's writes: an OS error (a full disk) is :class:`WriteFailed`, so the
+    recording ends there, told apart from the device's errors."""
+    try:
+        yield
+    except OSError as exc:
+        raise WriteFailed(exc) from exc
 
 
 def still(raw: np.ndarray, config) -> bool:
@@ -285,6 +353,8 @@ def record(source, path: Path, duration: float | None = None,
                 break
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
+    except WriteFailed as exc:
+        rec.failed(exc.error)
     finally:
         _finish(source, rec, duration)
     return rec.stats
@@ -317,8 +387,11 @@ def _finish(source, rec: Recorder, duration: float | None = None) -> None:
     ch = tail() if tail is not None else None
     if ch is not None and duration is not None:
         ch, _ = within_duration(ch, rec.first_dev, duration)
-    if ch is not None:
-        rec.add(ch)
+    if ch is not None and rec.stats.write_error is None:
+        try:
+            rec.add(ch)
+        except WriteFailed as exc:
+            rec.failed(exc.error)
     source.close()
     rec.close()
 
@@ -495,6 +568,8 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
         rec.stats.ended_by = f"device gone: {exc}"
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
+    except WriteFailed as exc:
+        rec.failed(exc.error)
     finally:
         _finish(source, rec)
     return rec.stats
@@ -619,6 +694,6 @@ def warm_up(source, path: Path, settings: WarmupCaptureSettings = DEFAULT_WARMUP
 
     stats = record(source, path, duration, lambda: state["done"] or stop(), on_update=update,
                    ros_imu=ros_imu, observer=observer)
-    if state["done"]:
+    if state["done"] and stats.write_error is None:
         stats.ended_by = tracker.reason
     return stats, tracker

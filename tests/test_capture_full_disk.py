@@ -1,0 +1,111 @@
+"""`imucal capture` on a full disk (session 12 T12-3): the one-line error names the file, the
+samples recorded and those it holds (up to its last flush to disk), and the way to a complete
+file (`imucal repair FILE -o …`); the file is left as written, never removed, and repair gets
+every sample the error says it holds. Was: "imucal: error: no space left on the device (free
+space, or write somewhere else)" — no file, no samples, no repair."""
+
+from __future__ import annotations
+
+import errno
+import re
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from imucal.session.reader import read_session
+from tests.conftest import run_in_process
+
+ROOT = Path(__file__).resolve().parents[1]
+_SAID = re.compile(r"^imucal: error: (?P<file>\S+): no space left on the device after "
+                   r"(?P<n>[\d,]+) samples \((?P<s>[\d.]+) s\) were recorded; the file holds "
+                   r"them up to its last flush to disk \(at least (?P<kept>[\d,]+) samples, "
+                   r"[\d.]+ s\) but has no summary: free space or run `imucal repair "
+                   r"(?P=file) -o FIXED\.mcap` \(FIXED\.mcap on a disk with room\) for a "
+                   r"complete file\n$")
+
+
+def _number(text: str) -> int:
+    return int(text.replace(",", ""))
+
+
+def _check_said(err: str, out: Path) -> tuple[int, int]:
+    m = _SAID.match(err)
+    assert m is not None, err
+    assert m["file"] == str(out)
+    return _number(m["n"]), _number(m["kept"])
+
+
+def _repaired(tmp_path: Path, broken: Path) -> int:
+    fixed = tmp_path / f"fixed-{uuid.uuid4().hex[:6]}.mcap"
+    proc = subprocess.run([sys.executable, "-m", "imucal", "repair", str(broken), "-o",
+                           str(fixed)], capture_output=True, text=True, timeout=120,
+                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr
+    s = read_session(fixed)
+    assert not s.truncated
+    return s.samples
+
+
+@pytest.mark.parametrize("fail_at", ["chunk", "summary"])
+def test_a_write_that_fails_for_lack_of_space_is_named_with_its_samples(capsys, monkeypatch,
+                                                                        tmp_path, fail_at):
+    """ENOSPC injected in the session writer's writes: after 100 kB of chunks (mid-recording,
+    ≈ 2 s at 10× real time: after a flush), or only in the summary at the close (the data
+    fitted, the footer did not)."""
+    from imucal.session import writer
+
+    real = writer.SessionWriter._write
+
+    def full(self, data):
+        if fail_at == "chunk" and self._pos + len(data) > 100_000 or \
+                fail_at == "summary" and self._data_crc is None:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(self, data)
+
+    monkeypatch.setattr(writer.SessionWriter, "_write", full)
+    out = tmp_path / "cap.mcap"
+    speed = "10" if fail_at == "chunk" else "100"
+    code, stdout, err = run_in_process(capsys, "capture", "--source", "sim", "--rate", "200",
+                                       "--speed", speed, "--duration", "120", "-o", out)
+    monkeypatch.setattr(writer.SessionWriter, "_write", real)
+    assert code == 2 and "wrote" not in stdout
+    n, kept = _check_said(err, out)
+    assert out.exists() and 0 < kept <= n
+    if fail_at == "summary":
+        assert n == kept > 20_000  # every sample reached the file, only its summary did not
+    got = _repaired(tmp_path, out)
+    assert kept <= got <= n
+
+
+def _small_tmpfs(tmp_path: Path, size: str) -> Path:
+    where = tmp_path / "tfs"
+    where.mkdir()
+    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here (not root, or no mount in this "
+                    f"container): {proc.stderr.strip()}")
+    return where
+
+
+def test_a_capture_that_fills_a_real_small_disk(tmp_path):
+    """A 1 MiB tmpfs, filled by a 1 kHz simulated capture at 10× real time (≈ 2–3 s, after
+    its first flush)."""
+    tfs = _small_tmpfs(tmp_path, "1m")
+    try:
+        out = tfs / "cap.mcap"
+        proc = subprocess.run([sys.executable, "-m", "imucal", "capture", "--source", "sim",
+                               "--rate", "1000", "--speed", "10", "--duration", "600", "-o",
+                               str(out)], capture_output=True, text=True, timeout=240,
+                              stdin=subprocess.DEVNULL,
+                              env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+        assert proc.returncode == 2, (proc.stdout, proc.stderr)
+        n, kept = _check_said(proc.stderr, out)
+        assert 0 < kept <= n < 600_000
+        got = _repaired(tmp_path, out)  # onto the disk with room
+        assert kept <= got <= n
+    finally:
+        subprocess.run(["umount", str(tfs)], capture_output=True)
