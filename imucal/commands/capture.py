@@ -157,8 +157,9 @@ def capture_cmd(
         held = _lock_existing(output)
         target = output.with_name(f"{output.stem}.partial{output.suffix}")
         if target.exists():
-            raise ImucalError(f"{target} exists (an interrupted --force capture?); repair or "
-                              "remove it first")
+            raise ImucalError(f"{target} exists: a --force capture that could not finish "
+                              f"(a full disk, a crash) left its samples there; run `imucal "
+                              f"repair {target} -o FIXED.mcap`, or remove it, first")
 
     src: AnySource
     if source_name == "serial":
@@ -226,24 +227,33 @@ def capture_cmd(
         if held is not None:
             held.close()
         raise
+    # --force: the old recording is replaced only by a complete new one (README); a full disk
+    # leaves the new samples in NAME.partial.mcap for repair, a capture cut short moves beside
+    # the old one (session 12 T12-8 and the T12-3 addendum), both named
+    unchanged = f"; {output}, which --force was to replace, is unchanged" \
+        if target != output else ""
     if stats.write_error is not None:  # a full disk: the file named, left for repair (T12-3)
         if held is not None:
             held.close()
-        raise ImucalError(cap.write_failure(target, stats))
-    if target != output:
-        import os
-
-        os.replace(target, output)
-    if held is not None:
-        held.close()
-    for e in dict.fromkeys(stats.events):
-        warn(e)
+        raise ImucalError(cap.write_failure(target, stats) + unchanged)
     if stats.ended_by == "stopped" and terminated():  # SIGTERM's stop is Ctrl-C's (T12-2)
         stats.ended_by = "interrupted"
     # Ctrl-C (or SIGTERM) is the stop button of an open-ended capture; it cuts short one with
     # an end (a --duration, the guided poses, a warm-up's span), and that is an interruption
     cut_short = stats.ended_by == "interrupted" and (duration is not None or
                                                      guided_name is not None)
+    saved = output
+    if target != output:
+        if cut_short:
+            saved = cap.keep_beside(target, output)
+        else:
+            import os
+
+            os.replace(target, output)
+    if held is not None:
+        held.close()
+    for e in dict.fromkeys(stats.events):
+        warn(e)
     how = {"duration": "duration reached", "stopped": "stopped",
            "interrupted": "interrupted" if cut_short else
            "stopped (SIGTERM)" if terminated() else "stopped (Ctrl-C)",
@@ -251,15 +261,15 @@ def capture_cmd(
     if stats.ended_by.startswith("device gone"):
         warn(f"the device disconnected ({stats.ended_by[13:]}); the file holds everything "
              "received before")
-    console.print(f"[green]wrote[/] {escape(str(output))}: {stats.samples:,} samples, "
+    console.print(f"[green]wrote[/] {escape(str(saved))}: {stats.samples:,} samples, "
                   f"{stats.dropped} "
                   f"dropped, {stats.overflows} FIFO overflow(s), {stats.poses} pose(s); {how}")
     if cut_short:
         planned = {"six-position": 6, "multi-position": poses}.get(guided_name or "")
         of = (f", {stats.poses} of {planned} poses" if planned else
               f", {stats.device_s:.1f} of {duration:g} s" if duration is not None else "")
-        raise Interrupted(f"the capture so far is saved in {output} ({stats.samples:,} "
-                          f"samples{of}), a complete file")
+        raise Interrupted(f"the capture so far is saved in {saved} ({stats.samples:,} "
+                          f"samples{of}), a complete file{unchanged}")
 
 
 GUIDED_MIN_POSES = 4

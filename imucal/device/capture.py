@@ -4,6 +4,7 @@ Ctrl-C/SIGTERM or the device vanishing, with live statistics and guided pose cap
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -289,12 +290,45 @@ def write_failure(path: Path, stats: CaptureStats) -> str:
     exc = stats.write_error
     assert exc is not None
     reason = describe_os_error(exc, path).split(": ", 1)[-1].split(" (")[0]
-    full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+    repair = f"run `imucal repair {path} -o FIXED.mcap`"
+    fix = {errno.ENOSPC: f"free space or {repair} (FIXED.mcap on a disk with room)",
+           errno.EDQUOT: f"free space or {repair} (FIXED.mcap on a disk with room)",
+           errno.EFBIG: f"raise the file-size limit (`ulimit -f`) and {repair} (FIXED.mcap "
+                        "on another file system if it is the file system's limit)",
+           }.get(exc.errno if exc.errno is not None else -1, repair)
     return (f"{path}: {reason} after {stats.samples:,} samples ({stats.device_s:.1f} s) were "
             f"recorded; the file holds them up to its last flush to disk (at least "
             f"{stats.flushed_samples:,} samples, {stats.flushed_device_s:.1f} s) but has no "
-            f"summary: {'free space or ' if full else ''}run `imucal repair {path} -o "
-            f"FIXED.mcap` (FIXED.mcap on a disk with room) for a complete file")
+            f"summary: {fix} for a complete file")
+
+
+def keep_beside(recorded: Path, output: Path) -> Path:
+    """A ``--force`` capture cut short (Ctrl-C, SIGTERM) is not the complete recording that was
+    to replace ``output`` (session 12 T12-8): ``output`` is kept and the cut-short file
+    ``recorded`` (complete and valid, only shorter) moves beside it to ``NAME.interrupted.mcap``
+    — or ``NAME.interrupted-2.mcap``, ``-3`` … — never over a file already there (a hard link,
+    which fails on an existing name atomically, then the old name removed; where links are not
+    supported, a rename to a name checked free). Returns the new name."""
+    import errno
+
+    for k in range(1, 1000):
+        mark = "interrupted" if k == 1 else f"interrupted-{k}"
+        beside = output.with_name(f"{output.stem}.{mark}{output.suffix}")
+        try:
+            os.link(recorded, beside)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EMLINK,
+                                 errno.EXDEV, errno.ENOSYS):
+                raise
+            if beside.exists() or beside.is_symlink():
+                continue
+            os.rename(recorded, beside)
+            return beside
+        recorded.unlink()
+        return beside
+    return recorded  # a thousand cut-short captures beside it: this one stays where it is
 
 
 @contextlib.contextmanager

@@ -529,6 +529,9 @@ def describe_os_error(exc: OSError, path: str | Path | None = None) -> str:
         errno.EROFS: "the file system is read-only (write somewhere else)",
         errno.ENOSPC: "no space left on the device (free space, or write somewhere else)",
         errno.EDQUOT: "disk quota exceeded (free space, or write somewhere else)",
+        errno.EFBIG: "file too large: past this process's file-size limit or the largest file "
+                     "of the file system (raise the limit, `ulimit -f`, or write to another "
+                     "file system)",
         errno.EISDIR: "is a directory (give a file name)",
         errno.ENOTDIR: "a part of the path is not a folder",
         errno.ENAMETOOLONG: "the name is too long",
