@@ -1022,15 +1022,56 @@ def reference_on(data: ImuData, t_ref: np.ndarray | None = None, q_ref: np.ndarr
         return data.truth_q
     t = data.t
     check_reference_time_unit(data, t_ref, name)
-    t_ref = reference_clock(data, np.asarray(t_ref, float), name, messages)
+    t_ref = np.asarray(t_ref, float)
+    tol = written_time_tolerance_s(t_ref)  # of the times as written, before any clock shift
+    t_ref = reference_clock(data, t_ref, name, messages, tol)
     q_ref = np.asarray(q_ref, float)
     i = np.clip(np.searchsorted(t_ref, t) - 1, 0, len(t_ref) - 2)
     span = t_ref[i + 1] - t_ref[i]
     s = np.clip((t - t_ref[i]) / np.where(span > 0, span, 1), 0, 1)
     q = quat.slerp(q_ref[i], q_ref[i + 1], s)
-    outside = (t < t_ref[0] - 1e-9) | (t > t_ref[-1] + 1e-9)
-    q[outside] = np.nan
+    q[~_inside(t, t_ref, tol)] = np.nan
     return q
+
+
+CSV_TIME_RESOLUTION_S = 1e-6
+"""The resolution of t in the CSVs imucal writes (``%.6f``, docs/conventions.md §3.1)."""
+
+
+def written_time_tolerance_s(t_ref: np.ndarray) -> float:
+    """How far outside a CSV's first and last t a sample still lies within it: half the last
+    digit its times were written with — a time written as ``%.6f`` stands for an instant up to
+    0.5 µs either side, so a file `imucal fuse -o` (or `export --reference`) wrote from a
+    session covers every one of its samples, its last t rounded down or up (session 12 T12-9:
+    120.0524051354 s written 120.052405 refused the file, and dropped the last sample of a
+    reference). The digit is the coarsest power of ten (1 s … 1 µs) that every time (up to
+    4,096 of them, evenly spread, and the last) is a whole multiple of, never finer than
+    :data:`CSV_TIME_RESOLUTION_S` (imucal's own files, and any written to more digits), and
+    the tolerance at most half the reference's median step (a reference at 100 Hz whose times
+    happen to be multiples of 0.01 s covers at most half a row's time past its end)."""
+    n = len(t_ref)
+    if n == 0:
+        return CSV_TIME_RESOLUTION_S / 2
+    v = t_ref[np.unique(np.r_[np.linspace(0, n - 1, min(n, 4096)).astype(np.int64), n - 1])]
+    v = v[np.isfinite(v)]
+    resolution = CSV_TIME_RESOLUTION_S
+    for k in range(0, 6):  # 1 s, 0.1 s … 10 µs
+        x = v * 10.0 ** k
+        if len(x) and bool(np.all(np.abs(x - np.rint(x)) <= 1e-3 + 4 * np.spacing(x))):
+            resolution = 10.0 ** -k
+            break
+    tol = resolution / 2
+    if n >= 2 and resolution > CSV_TIME_RESOLUTION_S:
+        step = float(np.median(np.diff(t_ref[: min(n, 100_000)])))
+        if np.isfinite(step) and step > 0:
+            tol = min(tol, step / 2)
+    return max(tol, CSV_TIME_RESOLUTION_S / 2)
+
+
+def _inside(t: np.ndarray, t_ref: np.ndarray, tol_s: float) -> np.ndarray:
+    """The times ``t`` within the reference's first … last t, give or take ``tol_s``
+    (:func:`written_time_tolerance_s`)."""
+    return (t >= t_ref[0] - tol_s) & (t <= t_ref[-1] + tol_s)
 
 
 REFERENCE_CLOCK_MARGIN = 0.1
@@ -1042,13 +1083,14 @@ REFERENCE_CLOCK_SLACK_S = 0.1
 of a reference then differ by less than a slow attitude changes (no clock note)."""
 
 
-def _within(t: np.ndarray, t_ref: np.ndarray) -> float:
+def _within(t: np.ndarray, t_ref: np.ndarray, tol_s: float) -> float:
     """The fraction of the times ``t`` inside the reference's time range."""
-    return float(((t >= t_ref[0] - 1e-9) & (t <= t_ref[-1] + 1e-9)).mean()) if len(t) else 0.0
+    return float(_inside(t, t_ref, tol_s).mean()) if len(t) else 0.0
 
 
 def reference_clock(data: ImuData, t_ref: np.ndarray, name: str,
-                    messages: list[str] | None = None) -> np.ndarray:
+                    messages: list[str] | None = None,
+                    tol_s: float = CSV_TIME_RESOLUTION_S / 2) -> np.ndarray:
     """A reference's t on the data's (seconds from the first sample, docs/conventions.md §3.2).
 
     The documented convention is the default: t is seconds from the input's first sample. Only
@@ -1065,7 +1107,7 @@ def reference_clock(data: ImuData, t_ref: np.ndarray, name: str,
     t0 = float(data.t0_s)
     if abs(t0) < REFERENCE_CLOCK_SLACK_S or len(t_ref) < 2 or not data.n:
         return t_ref
-    zeroed, own = _within(data.t, t_ref), _within(data.t + t0, t_ref)
+    zeroed, own = _within(data.t, t_ref, tol_s), _within(data.t + t0, t_ref, tol_s)
     end = t0 + float(data.t[-1])
     note = messages.append if messages is not None else (lambda _m: None)
     if own >= zeroed + REFERENCE_CLOCK_MARGIN:
@@ -1154,9 +1196,13 @@ def attitude_on(data: ImuData, t_att: np.ndarray, q_att: np.ndarray, name: str) 
     when its times do not cover the data's."""
     q = reference_on(data, t_att, q_att, name)
     if q is None or np.isnan(q).any():  # the spans and the fix named (session 6 T6-9)
+        a, b, end = float(t_att[0]), float(t_att[-1]), data.duration_s
+        # to the µs where a tenth would print the two spans alike ("0.0 … 120.1 s of 0 …
+        # 120.1 s", session 12 T12-9)
+        d = 6 if f"{a:.1f}" == "0.0" and a > 0 or f"{b:.1f}" == f"{end:.1f}" else 1
         raise ImucalError(
-            f"{name}: its times do not cover {data.shown}'s: it covers {float(t_att[0]):.1f} … "
-            f"{float(t_att[-1]):.1f} s of 0 … {data.duration_s:.1f} s"
+            f"{name}: its times do not cover {data.shown}'s: it covers {a:.{d}f} … "
+            f"{b:.{d}f} s of 0 … {end:.{d}f} s"
             + (" (with rows of no attitude)" if np.isnan(q_att).any() else "")
             + f"; write it with `imucal fuse {data.shown} -o {name}`")
     return FuseResult("attitude file", q, None)
