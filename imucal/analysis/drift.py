@@ -220,14 +220,10 @@ class DriftResult:
     def to_json(self) -> dict:
         out: dict = {}
         for name, s in self.sensors.items():
-            u, ud, ur = UNITS[name]
             nd = s.term("white")
             rw = s.term("random_walk")
             out[name] = {
-                "units": {"mean": u, "noise_density": ud, "random_walk": ur,
-                          "bias_instability": u, "quantization": TERM_UNITS[name][0],
-                          "rate_ramp": TERM_UNITS[name][1], "gauss_markov_sigma": u,
-                          "gauss_markov_tau_c_s": "s"},
+                "units": units_map(name),
                 "mean": s.mean.tolist(),
                 "std": s.std.tolist(),
                 "clipped_mean": s.clipped_mean.tolist(),
@@ -274,6 +270,28 @@ class DriftResult:
             kalibr=self.kalibr(),
         )
         return out
+
+
+def units_map(name: str) -> dict[str, str]:
+    """Each sensor's ``units``: every number of its drift JSON, a nested one by its dotted path
+    (docs/conventions.md §3.4; session 12 T12-7: ``std``, ``clipped_mean``, the trend and the
+    temperature slope were not named). ``noise_terms`` holds each term's value in the unit of
+    its field here (``white``: ``noise_density``'s)."""
+    u, ud, ur = UNITS[name]
+    return {"mean": u, "std": u, "clipped_mean": u, "clipped_mean_sigma": u,
+            "noise_density": ud, "random_walk": ur, "bias_instability": u,
+            "quantization": TERM_UNITS[name][0], "rate_ramp": TERM_UNITS[name][1],
+            "gauss_markov_sigma": u, "gauss_markov_tau_c_s": "s",
+            "tau_ranges_s": "s",
+            "fit_tau_min.tau_s": "s", "fit_tau_min.adev_peak_s": "s",
+            "fit_tau_min.bandwidth_hz": "Hz",
+            "discrete.noise_sigma_per_sample": u, "discrete.random_walk_sigma_per_sample": u,
+            "drift_trend_per_hour": f"{u}/h", "drift_trend_sigma_per_hour": f"{u}/h",
+            "temperature_slope_per_c": f"{u}/°C", "temperature_fit_r2": "1",
+            "window_estimates.t_s": "s", "window_estimates.values": u,
+            "window_estimates.temp_c": "°C",
+            "allan.tau_s": "s", "allan.adev": u, "allan.ci_low": u, "allan.ci_high": u,
+            "allan.edf": "1"}
 
 
 def _terms_json(f: NoiseFit) -> dict:
