@@ -81,7 +81,8 @@ def capture_cmd(
     calibration: _live.LiveCalibrationPath = None,
     force: Annotated[bool, typer.Option(
         "--force", help="Replace an existing recording at -o (the old file stays until the new "
-        "one is complete).")] = False,
+        "one is complete; one cut short by Ctrl-C is saved beside it as NAME.interrupted.mcap)."
+    )] = False,
 ) -> None:
     """Record an MPU-6050 into a session file, with a live display.
 
