@@ -77,7 +77,7 @@ def test_a_force_capture_cut_short_keeps_the_old_recording_and_saves_itself_besi
         assert proc.stdout.startswith(f"wrote {saved}: {s.samples:,} samples"), proc.stdout
         assert proc.stdout.rstrip().endswith("pose(s); interrupted"), proc.stdout
         done = float(proc.stderr.split(" samples, ")[1].split(" of 600 s")[0])
-        assert 0 < done < 600 and abs(done - s.samples / 200) < 0.05
+        assert 0 < done < 600 and abs(done - s.samples / 200) < 0.1  # to 0.1 s, ±0.05 s
         assert proc.stderr == (f"imucal: interrupted; the capture so far is saved in {saved} "
                                f"({s.samples:,} samples, {done:.1f} of 600 s), a complete "
                                f"file; {old}, which --force was to replace, is unchanged\n")
