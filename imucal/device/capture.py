@@ -3,9 +3,11 @@ Ctrl-C/SIGTERM or the device vanishing, with live statistics and guided pose cap
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -70,6 +72,21 @@ class CaptureStats:
     poses: int = 0
     restarts: int = 0
     """Times the device restarted mid-capture (its counter and clock began again)."""
+    write_error: OSError | None = None
+    """Writing the file failed (a full disk, session 12 T12-3): the recording ended there, its
+    file left without its summary (:class:`WriteFailed`); ``ended_by`` is "write failed"."""
+    flushed_samples: int = 0
+    flushed_device_s: float = 0.0
+    """Samples (and their device time) in the file at its last flush to disk: what a file
+    left unclosed holds at least."""
+
+
+class WriteFailed(Exception):
+    """An OS error writing the session (:attr:`CaptureStats.write_error`)."""
+
+    def __init__(self, error: OSError) -> None:
+        super().__init__(str(error))
+        self.error = error
 
 
 SEEN_SAMPLES = 256
@@ -132,9 +149,11 @@ class Recorder:
         if not ch.temperature and not self.no_temperature:  # (T9-19) marked once, at once
             from imucal.session.model import CAPTURE_METADATA, NO_TEMPERATURE
 
-            self.writer.add_metadata(CAPTURE_METADATA, {"temperature": NO_TEMPERATURE})
+            with _writing():
+                self.writer.add_metadata(CAPTURE_METADATA, {"temperature": NO_TEMPERATURE})
             self.no_temperature = True
-        self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
+        with _writing():
+            self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
         self.stats.samples += n
         if self.first_dev is None:
             self.first_dev = int(ch.device_time_us[0])
@@ -158,7 +177,10 @@ class Recorder:
             self.recent_n -= len(self.recent.popleft())
         self.stats.still = self.is_still()
         if now - self.last_flush >= self.flush_s:
-            self.writer.flush(sync=True)
+            with _writing():
+                self.writer.flush(sync=True)
+            self.stats.flushed_samples = self.stats.samples
+            self.stats.flushed_device_s = self.stats.device_s
             self.last_flush = now
         self.stats.elapsed_s = now - self.t0
         if self.observer is not None:
@@ -232,11 +254,91 @@ class Recorder:
         return still(r, self.config)
 
     def pose(self, pose: Pose) -> None:
-        self.writer.write_pose(pose, time.time_ns())
+        with _writing():
+            self.writer.write_pose(pose, time.time_ns())
         self.stats.poses += 1
 
     def close(self) -> None:
-        self.writer.close()
+        """Close the file with its summary; when writing fails (now or before: a full disk)
+        leave it as it is, unclosed (``imucal repair`` completes it), and say so in the
+        statistics."""
+        if self.stats.write_error is None:
+            try:
+                self.writer.flush(sync=True)  # the samples first, then the summary
+                self.stats.flushed_samples = self.stats.samples
+                self.stats.flushed_device_s = self.stats.device_s
+                self.writer.close()
+                return
+            except OSError as exc:
+                self.failed(exc)
+        with contextlib.suppress(OSError):  # its buffer, which did not fit either
+            self.writer.abort()
+
+    def failed(self, exc: OSError) -> None:
+        self.stats.write_error = exc
+        self.stats.ended_by = "write failed"
+
+
+def write_failure(path: Path, stats: CaptureStats) -> str:
+    """The one line for a capture whose file could not be written on (``stats.write_error``,
+    a full disk): the file, what was recorded and what it holds, and the way to a complete
+    file (docs/conventions.md §3: a capture cut short names its saved file)."""
+    import errno
+
+    from imucal.io.output import describe_os_error
+
+    exc = stats.write_error
+    assert exc is not None
+    reason = describe_os_error(exc, path).split(": ", 1)[-1].split(" (")[0]
+    repair = f"run `imucal repair {path} -o FIXED.mcap`"
+    fix = {errno.ENOSPC: f"free space or {repair} (FIXED.mcap on a disk with room)",
+           errno.EDQUOT: f"free space or {repair} (FIXED.mcap on a disk with room)",
+           errno.EFBIG: f"raise the file-size limit (`ulimit -f`) and {repair} (FIXED.mcap "
+                        "on another file system if it is the file system's limit)",
+           }.get(exc.errno if exc.errno is not None else -1, repair)
+    return (f"{path}: {reason} after {stats.samples:,} samples ({stats.device_s:.1f} s) were "
+            f"recorded; the file holds them up to its last flush to disk (at least "
+            f"{stats.flushed_samples:,} samples, {stats.flushed_device_s:.1f} s) but has no "
+            f"summary: {fix} for a complete file")
+
+
+def keep_beside(recorded: Path, output: Path) -> Path:
+    """A ``--force`` capture cut short (Ctrl-C, SIGTERM) is not the complete recording that was
+    to replace ``output`` (session 12 T12-8): ``output`` is kept and the cut-short file
+    ``recorded`` (complete and valid, only shorter) moves beside it to ``NAME.interrupted.mcap``
+    — or ``NAME.interrupted-2.mcap``, ``-3`` … — never over a file already there (a hard link,
+    which fails on an existing name atomically, then the old name removed; where links are not
+    supported, a rename to a name checked free). Returns the new name."""
+    import errno
+
+    for k in range(1, 1000):
+        mark = "interrupted" if k == 1 else f"interrupted-{k}"
+        beside = output.with_name(f"{output.stem}.{mark}{output.suffix}")
+        try:
+            os.link(recorded, beside)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EMLINK,
+                                 errno.EXDEV, errno.ENOSYS):
+                raise
+            if beside.exists() or beside.is_symlink():
+                continue
+            os.rename(recorded, beside)
+            return beside
+        recorded.unlink()
+        return beside
+    return recorded  # a thousand cut-short captures beside it: this one stays where it is
+
+
+@contextlib.contextmanager
+def _writing() -> Iterator[None]:
+    """The session's writes: an OS error (a full disk) is :class:`WriteFailed`, so the
+    recording ends there, told apart from the device's errors."""
+    try:
+        yield
+    except OSError as exc:
+        raise WriteFailed(exc) from exc
 
 
 def still(raw: np.ndarray, config) -> bool:
@@ -285,6 +387,8 @@ def record(source, path: Path, duration: float | None = None,
                 break
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
+    except WriteFailed as exc:
+        rec.failed(exc.error)
     finally:
         _finish(source, rec, duration)
     return rec.stats
@@ -317,8 +421,11 @@ def _finish(source, rec: Recorder, duration: float | None = None) -> None:
     ch = tail() if tail is not None else None
     if ch is not None and duration is not None:
         ch, _ = within_duration(ch, rec.first_dev, duration)
-    if ch is not None:
-        rec.add(ch)
+    if ch is not None and rec.stats.write_error is None:
+        try:
+            rec.add(ch)
+        except WriteFailed as exc:
+            rec.failed(exc.error)
     source.close()
     rec.close()
 
@@ -495,6 +602,8 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
         rec.stats.ended_by = f"device gone: {exc}"
     except KeyboardInterrupt:
         rec.stats.ended_by = "interrupted"
+    except WriteFailed as exc:
+        rec.failed(exc.error)
     finally:
         _finish(source, rec)
     return rec.stats
@@ -619,6 +728,6 @@ def warm_up(source, path: Path, settings: WarmupCaptureSettings = DEFAULT_WARMUP
 
     stats = record(source, path, duration, lambda: state["done"] or stop(), on_update=update,
                    ros_imu=ros_imu, observer=observer)
-    if state["done"]:
+    if state["done"] and stats.write_error is None:
         stats.ended_by = tracker.reason
     return stats, tracker
