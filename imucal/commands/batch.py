@@ -88,13 +88,21 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
          report_dir: Path | None = None, force: bool = False) -> None:
     from imucal.batch.runner import BatchSettings, expand_inputs, report_paths
     from imucal.batch.summary import summarise
-    from imucal.io.output import check_output_folders, check_outputs, same_file
+    from imucal.io.output import (
+        BATCH_SUMMARY,
+        HTML_REPORT,
+        check_output_folders,
+        check_outputs,
+        same_file,
+    )
 
     settings = BatchSettings(workers=workers, scheduler_address=scheduler)
     if summary_output is not None and summary_output.suffix.lower() not in (".csv", ".html",
                                                                             ".htm"):
         raise ImucalError("-o must end in .csv or .html")
     files = expand_inputs(sessions)
+    summary_kind = BATCH_SUMMARY if summary_output is not None and \
+        summary_output.suffix.lower() == ".csv" else HTML_REPORT
     ref = options.get("reference")
     if ref is not None and str(ref) != "log" and len(files) > 1:  # session 9 T9-16
         raise ImucalError(f"--reference {ref} is one recording's reference, and batch gives its "
@@ -107,7 +115,9 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         assert report_dir is not None
         reports = report_paths(files, report_dir)
         check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in reports}},
-                      inputs, folders=False, force=force)  # the report folder is made below
+                      inputs, folders=False, force=force,
+                      writes={"-o": summary_kind, **{f"--report-dir {p.name}": HTML_REPORT
+                                                     for p in reports}})  # the report folder is made below
         # an -o inside --report-dir (docs/batch.md: -o reports/index.html) is in the folder
         # about to be made: only --report-dir's own folder must exist
         inside = summary_output is not None and same_file(summary_output.parent, report_dir)
@@ -116,7 +126,8 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         report_dir.mkdir(exist_ok=True)  # the folder itself, inside one that exists
         options = {**options, "force": force}  # each file's report and its summary CSV
     else:
-        check_outputs({"-o": summary_output}, inputs, force=force)
+        check_outputs({"-o": summary_output}, inputs, force=force,
+                      writes={"-o": summary_kind})
     doc = _with_progress(command, files, options, settings, reports, quiet=batch_json)
     doc.update(summarise(command, doc["results"]))
     if summary_output is not None:

@@ -130,9 +130,10 @@ def calibrate_cmd(
     from imucal.analysis.calibrate import CalibrationSettings, i2cdevlib_offsets
     from imucal.api import calibrate
     from imucal.io.calibration_file import write_calibration
-    from imucal.io.output import atomic_output, check_calibration_suffix, check_outputs
+    from imucal.io.output import CALIBRATION, atomic_output, check_calibration_suffix, check_outputs
 
-    check_outputs({"-o": output}, [session, calibration], force=force, json=json_out)
+    check_outputs({"-o": output}, [session, calibration], writes={"-o": CALIBRATION},
+                  force=force, json=json_out)
     check_calibration_suffix("-o", output)
     if method is CalibrationMethod.PREFLIGHT:
         from imucal.commands.preflight import preflight_cmd

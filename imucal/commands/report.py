@@ -81,7 +81,13 @@ def report_cmd(
     from imucal.commands.common import load_input_and_session, load_reference
     from imucal.io.attitude_csv import read_attitude_csv
     from imucal.io.calibration_file import read_calibration
-    from imucal.io.output import SAMPLES_CSV, atomic_output, check_outputs
+    from imucal.io.output import (
+        HTML_REPORT,
+        REPORT_SUMMARY,
+        SAMPLES_CSV,
+        atomic_output,
+        check_outputs,
+    )
     from imucal.report.html_report import Report
     from imucal.report.session_report import (
         add_sections,
@@ -109,7 +115,8 @@ def report_cmd(
         raise ImucalError("give --attitude or --method, not both")
     check_outputs({"-o": output, "--summary": summary},
                   [session, calibration, attitude, reference],
-                  writes={"-o": SAMPLES_CSV} if suffix == ".csv" else {}, force=force)
+                  writes={"-o": SAMPLES_CSV if suffix == ".csv" else HTML_REPORT,
+                          "--summary": REPORT_SUMMARY}, force=force)
     if suffix == ".csv" and summary is None and attitude is None and method is None and \
             reference is None and _table_of_counts(
                 session, output, calibration, imu, topic,
@@ -294,7 +301,16 @@ def check_demo_files(output: Path, force: bool) -> None:
     other recording is refused even with ``force`` (imucal never writes over a recording); any
     other file is replaced only when imucal wrote it (a calibration file, a Kalibr file, a
     report, a summary or sample CSV of its own), or with ``force``."""
-    from imucal.io.output import SAMPLES_CSV, check_replaceable, recording_kind
+    from imucal.io.output import (
+        CALIBRATION,
+        HTML_REPORT,
+        KALIBR,
+        REPORT_SUMMARY,
+        SAMPLES_CSV,
+        SESSION,
+        check_replaceable,
+        recording_kind,
+    )
     from imucal.session.reader import read_session
 
     fix = f"move it out of {output} or give the demo another folder"
@@ -304,7 +320,7 @@ def check_demo_files(output: Path, force: bool) -> None:
             continue
         kind = recording_kind(path)
         if kind != "an MCAP session":
-            check_replaceable("-o", path, None, force, fix)  # a flight log, a CSV, notes
+            check_replaceable("-o", path, SESSION, force, fix)  # a flight log, a CSV, notes
             continue
         try:
             session = read_session(path, warn=False)
@@ -320,9 +336,10 @@ def check_demo_files(output: Path, force: bool) -> None:
         raise ImucalError(f"-o {output}: {path.name} is {what}, not the demo's simulated "
                           f"{scenario} session: imucal never writes over a recording; {fix} "
                           "(nothing was written)")
+    kinds = {"cal.json": CALIBRATION, "imu.yaml": KALIBR, "report.html": HTML_REPORT,
+             "flight_report.csv": SAMPLES_CSV, "summary.csv": REPORT_SUMMARY}
     for name in DEMO_FILES:
-        check_replaceable("-o", output / name, SAMPLES_CSV if name.endswith(".csv") and
-                          name != "summary.csv" else None, force, fix)
+        check_replaceable("-o", output / name, kinds[name], force, fix)
 
 
 def demo_cmd(

@@ -119,12 +119,20 @@ def tempcal_cmd(
     for value, flag in ((px4_accel_id, "--px4-accel-id"), (px4_gyro_id, "--px4-gyro-id")):
         if value is not None:
             px4_device_id_param(value, flag)  # refused before the fit, not after
-    from imucal.io.output import atomic_output, check_calibration_suffix, check_outputs
+    from imucal.io.output import (
+        ARDUPILOT_PARAMS,
+        CALIBRATION,
+        PX4_PARAMS,
+        atomic_output,
+        check_calibration_suffix,
+        check_outputs,
+    )
 
     # -o may name the --calibration file it extends (read first, replaced atomically: imucal
     # wrote it, so no --force is needed)
     check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4}, [session],
-                  force=force, json=json_out)
+                  writes={"-o": CALIBRATION, "--ardupilot": ARDUPILOT_PARAMS,
+                          "--px4": PX4_PARAMS}, force=force, json=json_out)
     check_calibration_suffix("-o", output)
     settings = TempcalSettings(order=order, max_order=EXPORT_MAX_ORDER if exporting else 5,
                                bin_width_c=bin_width, min_span_c=min_span,

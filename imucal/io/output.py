@@ -79,8 +79,37 @@ SAMPLES_CSV = "samples"
 ATTITUDE_CSV = "attitude"
 """A CSV of attitudes: t, qw, qx, qy, qz — a reference (ground truth, §3.2) or an attitude CSV
 (§3.5) — what `imucal export --reference` and `imucal fuse -o` write."""
+CALIBRATION = "calibration"
+"""A calibration file (docs/conventions.md §3.3): what `calibrate -o`, `tempcal -o` write."""
+KALIBR = "kalibr"
+"""A Kalibr IMU noise file: what `drift --kalibr` writes."""
+ARDUPILOT_PARAMS = "ardupilot"
+PX4_PARAMS = "px4"
+"""The parameter files of `tempcal --ardupilot` / `--px4`."""
+HTML_REPORT = "html"
+"""An HTML report: `report -o X.html`, `batch … -o summary.html`, `demo`."""
+REPORT_SUMMARY = "summary"
+"""A report's `--summary` CSV."""
+BATCH_SUMMARY = "batch-summary"
+"""A batch's `-o summary.csv`."""
+OWN_OTHER = "imucal"
+"""A file whose header comment names imucal but not which file it is (an older version's):
+any output may replace it, as before kinds were told apart."""
+SESSION = "session"
+"""An MCAP session: what `simulate`, `import`, `repair`, `capture` write (with --force, over a
+session only)."""
 _CSV_KIND_WORDS = {SAMPLES_CSV: "a CSV of IMU samples (t, ax … gz)",
                    ATTITUDE_CSV: "a CSV of attitudes (t, qw … qz: a reference or attitude CSV)"}
+_KIND_WORDS = {**_CSV_KIND_WORDS,
+               CALIBRATION: "a calibration file (imucal-calibration JSON)",
+               KALIBR: "a Kalibr IMU noise file (YAML)",
+               ARDUPILOT_PARAMS: "an ArduPilot parameter file",
+               PX4_PARAMS: "a PX4 parameter file",
+               HTML_REPORT: "an HTML report",
+               REPORT_SUMMARY: "a report's summary CSV",
+               BATCH_SUMMARY: "a batch summary CSV",
+               SESSION: "an MCAP session", OWN_OTHER: "a file"}
+"""What each kind of output is, in the refusals' words (the part before " (" when short)."""
 _SNIFF_BYTES = 1 << 16
 _SNIFF_ROWS = 20
 _FIXED6 = re.compile(r"-?[0-9]+\.[0-9]{6}")
@@ -167,21 +196,35 @@ def imucal_wrote(path: str | Path) -> bool:
     comment lines name imucal (``tempcal --ardupilot`` / ``--px4``, ``drift --kalibr``), an HTML
     report (``<title>imucal …``), a report's ``--summary`` or a batch's summary CSV (their
     header). CSVs of samples and attitudes are :func:`csv_table_kind`'s. Reads 64 KiB."""
+    return own_kind(path) is not None
+
+
+def own_kind(path: str | Path) -> str | None:
+    """Which of imucal's outputs (other than its CSVs of samples and attitudes,
+    :func:`csv_table_kind`, and sessions, :func:`recording_kind`) the file at ``path`` is, by
+    its content (any name): :data:`CALIBRATION`, :data:`KALIBR`, :data:`ARDUPILOT_PARAMS`,
+    :data:`PX4_PARAMS`, :data:`HTML_REPORT`, :data:`REPORT_SUMMARY`, :data:`BATCH_SUMMARY`;
+    None for any other file. Reads 64 KiB."""
     head = _head(path)
     if head is None:
-        return False
-    if _OWN_JSON.match(head) or head.startswith(_OWN_CSV_HEADERS):
-        return True
+        return None
+    if _OWN_JSON.match(head):
+        return CALIBRATION
+    if head.startswith(_OWN_CSV_HEADERS[:2]):
+        return REPORT_SUMMARY
+    if head.startswith(_OWN_CSV_HEADERS[2]):
+        return BATCH_SUMMARY
     if head.lstrip()[:1] == b"{":  # a calibration file with its keys in another order
-        return _json_format(path).startswith("imucal-")
+        return CALIBRATION if _json_format(path).startswith("imucal-") else None
     if head.lstrip()[:1] == b"<":
-        return _OWN_HTML.search(head[:4096]) is not None
+        return HTML_REPORT if _OWN_HTML.search(head[:4096]) is not None else None
     for line in head.split(b"\n")[:_OWN_COMMENT_LINES]:
         if not line.startswith(b"#"):
             break
         if b"imucal" in line:
-            return True
-    return False
+            return (KALIBR if b"Kalibr" in line else PX4_PARAMS if b"PX4" in line else
+                    ARDUPILOT_PARAMS if b"ArduPilot" in line else OWN_OTHER)
+    return None
 
 
 def _json_format(path: str | Path) -> str:
@@ -322,10 +365,15 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
 def check_replaceable(name: str, out: Path, writes_kind: str | None, force: bool,
                       fix: str | None = None) -> None:
     """Refuse to replace the existing file ``out`` (output ``name``) when it is a recording (a
-    session, a flight log, a CSV of samples or attitudes imucal did not write), a CSV of
-    another kind than ``writes_kind`` (:data:`SAMPLES_CSV` / :data:`ATTITUDE_CSV` / None), or —
-    unless ``force`` — any other non-empty file imucal did not write. ``fix`` is the refusal's
-    advice (``check_outputs``' options: another name; the demo: another folder)."""
+    session, a flight log, a CSV of samples or attitudes imucal did not write), one of imucal's
+    outputs of another kind than ``writes_kind`` (what ``name`` writes: :data:`SAMPLES_CSV`,
+    :data:`ATTITUDE_CSV`, :data:`CALIBRATION`, :data:`KALIBR`, :data:`HTML_REPORT` …; None: a
+    CSV of samples or attitudes is of another kind, any other file imucal wrote may be
+    replaced), with or without ``force`` — the same kind replaces, another kind is refused
+    (docs/conventions.md §3.1; session 12 T12-1: `fuse -o cal.json` wrote an attitude CSV over
+    a calibration file) — or, unless ``force``, any other non-empty file imucal did not write.
+    ``fix`` is the refusal's advice (``check_outputs``' options: another name; the demo:
+    another folder)."""
     other = fix or "choose another output name"
     kind = recording_kind(out) if out.is_file() else None
     if kind is not None:
@@ -333,6 +381,12 @@ def check_replaceable(name: str, out: Path, writes_kind: str | None, force: bool
                           f"one; {other} (nothing was written)")
     table = csv_table_kind(out) if out.is_file() else None
     if table is None:
+        own = own_kind(out) if out.is_file() and not is_own_stdout(out) else None
+        if own not in (None, OWN_OTHER) and writes_kind is not None and own != writes_kind:
+            raise ImucalError(
+                f"{name} {out} is {_KIND_WORDS[own]}, and {name} writes "
+                f"{_KIND_WORDS[writes_kind].split(' (')[0]}: {other} (an output replaces only a "
+                "file of its own kind; nothing was written)")
         _refuse_foreign(name, out, force, fix or "choose another name")
         return
     what, ours = table
@@ -342,10 +396,10 @@ def check_replaceable(name: str, out: Path, writes_kind: str | None, force: bool
             f"recording: imucal never writes over one; {other} (nothing was written)")
     if writes_kind != what:
         written = ("another kind of file" if writes_kind is None else
-                   _CSV_KIND_WORDS[writes_kind].split(" (")[0])
+                   _KIND_WORDS[writes_kind].split(" (")[0])
         raise ImucalError(
             f"{name} {out} is {_CSV_KIND_WORDS[what]}, and {name} writes {written}: {other} "
-            "(nothing was written)")
+            "(an output replaces only a file of its own kind; nothing was written)")
 
 
 def _refuse_foreign(name: str, out: Path, force: bool, fix: str) -> None:
@@ -393,11 +447,18 @@ def check_output_folders(outputs: Mapping[str, str | Path | None]) -> None:
 
 def refuse_existing(name: str, path: str | Path, force: bool, what: str = "session") -> None:
     """Refuse an existing output unless ``force`` (then :func:`atomic_output` replaces it only
-    when the new file is complete: the old one stays until then)."""
+    when the new file is complete: the old one stays until then). With ``force``, a session
+    replaces a session or a file imucal did not write, never a recording of another kind (a
+    flight log, a CSV of samples or attitudes) nor another of imucal's outputs (a calibration
+    file, a report: :func:`check_replaceable`)."""
     path = Path(path)
-    if path.exists() and not force and not _is_special(path):
+    if not path.exists() or _is_special(path):
+        return
+    if not force:
         raise ImucalError(f"{name} {path} already exists ({path.stat().st_size:,} bytes); choose "
                           f"another name, or add --force to replace the {what}")
+    if path.is_file() and recording_kind(path) != "an MCAP session":
+        check_replaceable(name, path, SESSION, force)
 
 
 _WRITING: set[Path] = set()
