@@ -221,7 +221,7 @@ def capture_cmd(
         if held is not None:
             held.close()
         raise
-    if stats.write_error is not None:  # a full disk: the file named, left for repair (T12-3)
+    if stats.write_error is not None or stats.ended_by == "disk full":  # the file named (T12-3)
         if held is not None:
             held.close()
         raise ImucalError(cap.write_failure(target, stats))

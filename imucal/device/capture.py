@@ -80,6 +80,11 @@ class CaptureStats:
     left unclosed holds at least."""
 
 
+class DiskFull(Exception):
+    """The disk has no room for the next second of the recording: it ends, closed complete
+    in the room held for it (``ended_by`` "disk full")."""
+
+
 class WriteFailed(Exception):
     """An OS error writing the session (:attr:`CaptureStats.write_error`)."""
 
@@ -120,6 +125,9 @@ class Recorder:
         """Device time recorded in the runs before the device's last restart."""
         self.no_temperature = False
         """The session is marked as carrying no temperature (a text sketch printing none)."""
+        self.last_reserved_at = 0
+        self.room_held = False
+        """Room past the file's end is held (:meth:`_keep_room`)."""
         self.seen: np.ndarray = np.zeros(0, _PAIR)
         """The last :data:`SEEN_SAMPLES` samples' (counter, device time): a frame the link
         repeats is one of these; a restarted device's is not."""
@@ -180,6 +188,7 @@ class Recorder:
                 self.writer.flush(sync=True)
             self.stats.flushed_samples = self.stats.samples
             self.stats.flushed_device_s = self.stats.device_s
+            self._keep_room()
             self.last_flush = now
         self.stats.elapsed_s = now - self.t0
         if self.observer is not None:
@@ -252,6 +261,20 @@ class Recorder:
             return False
         return still(r, self.config)
 
+    def _keep_room(self) -> None:
+        """Hold room past the file's end for the next second's chunks and the summary twice
+        over (SessionWriter.reserve); when the disk has not that room, end the recording
+        here, while the room held last time still takes the summary: the file is closed
+        complete (:class:`DiskFull`; session 12 T12-3)."""
+        size = self.writer.written_bytes
+        need = 2 * max(size - self.last_reserved_at, 0) + 2 * self.writer.summary_bytes() + \
+            (32 << 10)
+        self.last_reserved_at = size
+        held = self.writer.reserve(need)
+        if held is False and self.room_held:
+            raise DiskFull()
+        self.room_held = self.room_held or held is True
+
     def pose(self, pose: Pose) -> None:
         with _writing():
             self.writer.write_pose(pose, time.time_ns())
@@ -287,7 +310,10 @@ def write_failure(path: Path, stats: CaptureStats) -> str:
     from imucal.io.output import describe_os_error
 
     exc = stats.write_error
-    assert exc is not None
+    if exc is None:  # the room held took the summary (Recorder._keep_room)
+        return (f"{path}: the disk is full: the capture stopped after {stats.samples:,} samples "
+                f"({stats.device_s:.1f} s), and the file is closed, complete; free space or "
+                "record somewhere else to go on")
     reason = describe_os_error(exc, path).split(": ", 1)[-1].split(" (")[0]
     full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
     return (f"{path}: {reason} after {stats.samples:,} samples ({stats.device_s:.1f} s) were "
@@ -355,6 +381,8 @@ def record(source, path: Path, duration: float | None = None,
         rec.stats.ended_by = "interrupted"
     except WriteFailed as exc:
         rec.failed(exc.error)
+    except DiskFull:
+        rec.stats.ended_by = "disk full"
     finally:
         _finish(source, rec, duration)
     return rec.stats
@@ -387,11 +415,13 @@ def _finish(source, rec: Recorder, duration: float | None = None) -> None:
     ch = tail() if tail is not None else None
     if ch is not None and duration is not None:
         ch, _ = within_duration(ch, rec.first_dev, duration)
-    if ch is not None and rec.stats.write_error is None:
+    if ch is not None and rec.stats.write_error is None and rec.stats.ended_by != "disk full":
         try:
             rec.add(ch)
         except WriteFailed as exc:
             rec.failed(exc.error)
+        except DiskFull:
+            rec.stats.ended_by = "disk full"
     source.close()
     rec.close()
 
@@ -570,6 +600,8 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
         rec.stats.ended_by = "interrupted"
     except WriteFailed as exc:
         rec.failed(exc.error)
+    except DiskFull:
+        rec.stats.ended_by = "disk full"
     finally:
         _finish(source, rec)
     return rec.stats
@@ -694,6 +726,6 @@ def warm_up(source, path: Path, settings: WarmupCaptureSettings = DEFAULT_WARMUP
 
     stats = record(source, path, duration, lambda: state["done"] or stop(), on_update=update,
                    ros_imu=ros_imu, observer=observer)
-    if state["done"] and stats.write_error is None:
+    if state["done"] and stats.write_error is None and stats.ended_by != "disk full":
         stats.ended_by = tracker.reason
     return stats, tracker

@@ -185,6 +185,7 @@ class SessionWriter:
         self._pending_poses: list[bytes] = []
         self._pose_times: list[int] = []
         self._closed = False
+        self._reserved = False
 
         self._revision = SAMPLE_BLOCK_REVISION
         sample = ((*_SAMPLE_BLOCK_SCHEMAS[self._revision], ss.SAMPLE_BLOCK_TOPIC)
@@ -344,6 +345,40 @@ class SessionWriter:
         if sync and self._regular:  # a pipe has nothing to sync (and refuses fsync)
             os.fsync(self._f.fileno())
 
+    def reserve(self, nbytes: int) -> bool | None:
+        """Hold ``nbytes`` of disk space past the end of what is written (Linux ``fallocate``
+        with FALLOC_FL_KEEP_SIZE: the file's size is unchanged, its writes use the space, and
+        :meth:`close` gives back what is left), so that a recording that finds the disk full
+        can still write its summary (a capture, session 12 T12-3). True: held; False: the disk
+        has not that room (ENOSPC, EDQUOT); None: not possible here (a pipe, a file system or
+        system without it, a writer that writes /imu/data at the close)."""
+        import errno
+
+        if not self._regular or self._ros_imu or self._closed:
+            return None
+        fallocate = _fallocate()
+        if fallocate is None:
+            return None
+        import ctypes
+
+        self._f.flush()
+        if fallocate(self._f.fileno(), _FALLOC_FL_KEEP_SIZE, self._pos, int(nbytes)) == 0:
+            self._reserved = True
+            return True
+        err = ctypes.get_errno()
+        return False if err in (errno.ENOSPC, errno.EDQUOT) else None
+
+    @property
+    def written_bytes(self) -> int:
+        """Bytes written to the file so far (its size once flushed)."""
+        return self._pos
+
+    def summary_bytes(self) -> int:
+        """About how many bytes :meth:`close` writes after what is flushed (a bound)."""
+        return (sum(len(r) for r in self._schemas + self._channels)
+                + sum(len(r) for r in self._chunk_indexes + self._metadata_index)
+                + 128 * (len(self._chunk_indexes) + 8) + 4096)
+
     def close(self) -> None:
         """Flush, then write the summary section and footer that make the file indexed."""
         if self._closed:
@@ -377,6 +412,9 @@ class SessionWriter:
         crc = zlib.crc32(head, self._crc)
         self._crc = None
         self._write(mr.footer(summary_start, offset_start, crc) + mr.MAGIC)
+        if self._reserved:  # the space held past the end (:meth:`reserve`) given back
+            self._f.flush()
+            os.ftruncate(self._f.fileno(), self._pos)
         self._f.close()
         self._closed = True
 
@@ -564,6 +602,25 @@ def ros_imu_stamps(counter: np.ndarray, device_time_us: np.ndarray, log_time_ns:
     for run in run_slices(len(log), restarts):
         out[run] = host_instants_ns(tb.t[run], log[run])
     return out
+
+
+_FALLOC_FL_KEEP_SIZE = 1
+_FALLOCATE: list = []
+
+
+def _fallocate():
+    """libc's ``fallocate`` (Linux), through ctypes, or None."""
+    if not _FALLOCATE:
+        try:
+            import ctypes
+
+            f = ctypes.CDLL(None, use_errno=True).fallocate
+            f.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_longlong, ctypes.c_longlong]
+            f.restype = ctypes.c_int
+        except (OSError, AttributeError):
+            f = None
+        _FALLOCATE.append(f)
+    return _FALLOCATE[0]
 
 
 def _open_locked(path: Path, exclusive: bool):
