@@ -1,6 +1,7 @@
 """`imucal capture` on a full disk (session 12 T12-3). The capture holds room past its file's
-end at each flush (fallocate, KEEP_SIZE) and, when the disk has not the room for the next
-flush and the summary, ends there with a complete file, named in one line with its samples.
+end before each chunk from the source is written (fallocate, KEEP_SIZE) and, when the disk has
+not the room for it and the summary, ends there with a complete file, named in one line with
+its samples.
 A write that fails all the same (the room taken by another process, a file system without
 fallocate) is one line naming the file, the samples recorded and those it holds (up to its
 last flush to disk), and the way to a complete file (`imucal repair FILE -o …`); the file is
@@ -87,9 +88,9 @@ def test_a_write_that_fails_for_lack_of_space_is_named_with_its_samples(capsys, 
 def test_a_disk_without_room_for_the_next_second_ends_the_capture_complete(capsys,
                                                                           monkeypatch,
                                                                           tmp_path):
-    """The room past the file's end held at two flushes, not at the third (fallocate's
-    ENOSPC, injected): the capture ends there, its summary written — a complete file holding
-    every sample it names, no repair needed."""
+    """The room past the file's end held for the source's first 20 chunks, not for the 21st
+    (fallocate's ENOSPC, injected): the capture ends there, its summary written — a complete
+    file holding every sample it names, no repair needed."""
     from imucal.session import writer
 
     calls = {"n": 0}
@@ -97,19 +98,19 @@ def test_a_disk_without_room_for_the_next_second_ends_the_capture_complete(capsy
 
     def reserve(self, nbytes):
         calls["n"] += 1
-        return real(self, nbytes) if calls["n"] <= 2 else False
+        return real(self, nbytes) if calls["n"] <= 20 else False
 
     monkeypatch.setattr(writer.SessionWriter, "reserve", reserve)
     out = tmp_path / "cap.mcap"
     code, stdout, err = run_in_process(capsys, "capture", "--source", "sim", "--rate", "200",
                                        "--speed", "10", "--duration", "600", "-o", out)
-    assert code == 2 and calls["n"] == 3, err
+    assert code == 2 and calls["n"] == 21, err
     m = re.fullmatch(rf"imucal: error: {re.escape(str(out))}: the disk is full: the capture "
                      r"stopped after (?P<n>[\d,]+) samples \([\d.]+ s\), and the file is "
                      r"closed, complete; free space or record somewhere else to go on\n", err)
     assert m is not None, err
     s = read_session(out)
-    assert not s.truncated and s.samples == _number(m["n"]) > 200
+    assert not s.truncated and s.samples == _number(m["n"]) > 50
     # the room held is given back at the close: no blocks past the end (du counts them)
     assert out.stat().st_blocks * 512 < out.stat().st_size + (64 << 10)
 
@@ -127,9 +128,9 @@ def _small_tmpfs(tmp_path: Path, size: str) -> Path:
 
 def test_a_capture_that_fills_a_real_small_disk_ends_with_a_complete_file(tmp_path):
     """A 1 MiB tmpfs, filled by a 1 kHz simulated capture at 10× real time (≈ 2–3 s): the
-    capture holds room past the file's end at each flush (fallocate, KEEP_SIZE) and ends when
+    capture holds room past the file's end for each chunk (fallocate, KEEP_SIZE) and ends when
     the disk has not that room, its summary written in the room held — a complete file, the
-    disk's room used but for what the next flush and the summary would need."""
+    disk's room used but for what the next chunks and the summary would need."""
     tfs = _small_tmpfs(tmp_path, "1m")
     try:
         out = tfs / "cap.mcap"

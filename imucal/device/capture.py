@@ -159,6 +159,7 @@ class Recorder:
             with _writing():
                 self.writer.add_metadata(CAPTURE_METADATA, {"temperature": NO_TEMPERATURE})
             self.no_temperature = True
+        self._keep_room(ch.raw.nbytes)  # before the samples are written: DiskFull drops them
         with _writing():
             self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
         self.stats.samples += n
@@ -188,7 +189,6 @@ class Recorder:
                 self.writer.flush(sync=True)
             self.stats.flushed_samples = self.stats.samples
             self.stats.flushed_device_s = self.stats.device_s
-            self._keep_room()
             self.last_flush = now
         self.stats.elapsed_s = now - self.t0
         if self.observer is not None:
@@ -261,14 +261,16 @@ class Recorder:
             return False
         return still(r, self.config)
 
-    def _keep_room(self) -> None:
-        """Hold room past the file's end for the next second's chunks and the summary twice
-        over (SessionWriter.reserve); when the disk has not that room, end the recording
-        here, while the room held last time still takes the summary: the file is closed
-        complete (:class:`DiskFull`; session 12 T12-3)."""
+    def _keep_room(self, incoming: int) -> None:
+        """Before each chunk from the source (``incoming`` bytes of raw samples) is written:
+        hold room past the file's end for twice what was written since the last time, twice
+        the samples buffered and coming, and twice the summary (SessionWriter.reserve); when
+        the disk has not that room, end the recording here, while the room held last time
+        still takes the buffered samples and the summary: the file is closed complete
+        (:class:`DiskFull`; session 12 T12-3)."""
         size = self.writer.written_bytes
-        need = 2 * max(size - self.last_reserved_at, 0) + 2 * self.writer.summary_bytes() + \
-            (32 << 10)
+        need = 2 * (max(size - self.last_reserved_at, 0) + self.writer.pending_bytes()
+                    + 2 * incoming + self.writer.summary_bytes()) + (32 << 10)
         self.last_reserved_at = size
         held = self.writer.reserve(need)
         if held is False and self.room_held:

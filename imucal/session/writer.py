@@ -373,6 +373,10 @@ class SessionWriter:
         """Bytes written to the file so far (its size once flushed)."""
         return self._pos
 
+    def pending_bytes(self) -> int:
+        """Bytes of the records buffered for the next chunks (before compression)."""
+        return sum(int(a.nbytes) for recs in self._pending.values() for a in recs)
+
     def summary_bytes(self) -> int:
         """About how many bytes :meth:`close` writes after what is flushed (a bound)."""
         return (sum(len(r) for r in self._schemas + self._channels)
