@@ -88,7 +88,13 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
          report_dir: Path | None = None, force: bool = False) -> None:
     from imucal.batch.runner import BatchSettings, expand_inputs, report_paths
     from imucal.batch.summary import summarise
-    from imucal.io.output import check_output_folders, check_outputs, same_file
+    from imucal.io.output import (
+        BATCH_SUMMARY,
+        HTML_REPORT,
+        check_output_folders,
+        check_outputs,
+        same_file,
+    )
 
     settings = BatchSettings(workers=workers, scheduler_address=scheduler)
     if summary_output is not None and summary_output.suffix.lower() not in (".csv", ".html",
@@ -96,6 +102,8 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         raise ImucalError("-o must end in .csv or .html")
     skipped: list[tuple[Path, str]] = []  # a folder's own earlier outputs (T12-5)
     files = expand_inputs(sessions, skipped)
+    summary_kind = BATCH_SUMMARY if summary_output is not None and \
+        summary_output.suffix.lower() == ".csv" else HTML_REPORT
     ref = options.get("reference")
     if ref is not None and str(ref) != "log" and len(files) > 1:  # session 9 T9-16
         raise ImucalError(f"--reference {ref} is one recording's reference, and batch gives its "
@@ -108,7 +116,9 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         assert report_dir is not None
         reports = report_paths(files, report_dir)
         check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in reports}},
-                      inputs, folders=False, force=force)  # the report folder is made below
+                      inputs, folders=False, force=force,
+                      writes={"-o": summary_kind, **{f"--report-dir {p.name}": HTML_REPORT
+                                                     for p in reports}})  # the report folder is made below
         # an -o inside --report-dir (docs/batch.md: -o reports/index.html) is in the folder
         # about to be made: only --report-dir's own folder must exist
         inside = summary_output is not None and same_file(summary_output.parent, report_dir)
@@ -117,7 +127,8 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
         report_dir.mkdir(exist_ok=True)  # the folder itself, inside one that exists
         options = {**options, "force": force}  # each file's report and its summary CSV
     else:
-        check_outputs({"-o": summary_output}, inputs, force=force)
+        check_outputs({"-o": summary_output}, inputs, force=force,
+                      writes={"-o": summary_kind})
     notes = [skipped_note(skipped)] if skipped else []
     if notes and not batch_json:
         err_console.print(f"note: {escape(notes[0])}", soft_wrap=True)

@@ -233,7 +233,7 @@ def capture_cmd(
     # the old one (session 12 T12-8 and the T12-3 addendum), both named
     unchanged = f"; {output}, which --force was to replace, is unchanged" \
         if target != output else ""
-    if stats.write_error is not None:  # a full disk: the file named, left for repair (T12-3)
+    if stats.write_error is not None or stats.ended_by == "disk full":  # the file named (T12-3)
         if held is not None:
             held.close()
         raise ImucalError(cap.write_failure(target, stats) + unchanged)

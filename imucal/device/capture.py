@@ -81,6 +81,11 @@ class CaptureStats:
     left unclosed holds at least."""
 
 
+class DiskFull(Exception):
+    """The disk has no room for the next second of the recording: it ends, closed complete
+    in the room held for it (``ended_by`` "disk full")."""
+
+
 class WriteFailed(Exception):
     """An OS error writing the session (:attr:`CaptureStats.write_error`)."""
 
@@ -121,6 +126,9 @@ class Recorder:
         """Device time recorded in the runs before the device's last restart."""
         self.no_temperature = False
         """The session is marked as carrying no temperature (a text sketch printing none)."""
+        self.last_reserved_at = 0
+        self.room_held = False
+        """Room past the file's end is held (:meth:`_keep_room`)."""
         self.seen: np.ndarray = np.zeros(0, _PAIR)
         """The last :data:`SEEN_SAMPLES` samples' (counter, device time): a frame the link
         repeats is one of these; a restarted device's is not."""
@@ -152,6 +160,7 @@ class Recorder:
             with _writing():
                 self.writer.add_metadata(CAPTURE_METADATA, {"temperature": NO_TEMPERATURE})
             self.no_temperature = True
+        self._keep_room(ch.raw.nbytes)  # before the samples are written: DiskFull drops them
         with _writing():
             self.writer.write_samples(ch.raw, ch.counter, ch.device_time_us, ch.log_time_ns)
         self.stats.samples += n
@@ -253,6 +262,22 @@ class Recorder:
             return False
         return still(r, self.config)
 
+    def _keep_room(self, incoming: int) -> None:
+        """Before each chunk from the source (``incoming`` bytes of raw samples) is written:
+        hold room past the file's end for twice what was written since the last time, twice
+        the samples buffered and coming, and twice the summary (SessionWriter.reserve); when
+        the disk has not that room, end the recording here, while the room held last time
+        still takes the buffered samples and the summary: the file is closed complete
+        (:class:`DiskFull`; session 12 T12-3)."""
+        size = self.writer.written_bytes
+        need = 2 * (max(size - self.last_reserved_at, 0) + self.writer.pending_bytes()
+                    + 2 * incoming + self.writer.summary_bytes()) + (32 << 10)
+        self.last_reserved_at = size
+        held = self.writer.reserve(need)
+        if held is False and self.room_held:
+            raise DiskFull()
+        self.room_held = self.room_held or held is True
+
     def pose(self, pose: Pose) -> None:
         with _writing():
             self.writer.write_pose(pose, time.time_ns())
@@ -288,7 +313,10 @@ def write_failure(path: Path, stats: CaptureStats) -> str:
     from imucal.io.output import describe_os_error
 
     exc = stats.write_error
-    assert exc is not None
+    if exc is None:  # the room held took the summary (Recorder._keep_room)
+        return (f"{path}: the disk is full: the capture stopped after {stats.samples:,} samples "
+                f"({stats.device_s:.1f} s), and the file is closed, complete; free space or "
+                "record somewhere else to go on")
     reason = describe_os_error(exc, path).split(": ", 1)[-1].split(" (")[0]
     repair = f"run `imucal repair {path} -o FIXED.mcap`"
     fix = {errno.ENOSPC: f"free space or {repair} (FIXED.mcap on a disk with room)",
@@ -389,6 +417,8 @@ def record(source, path: Path, duration: float | None = None,
         rec.stats.ended_by = "interrupted"
     except WriteFailed as exc:
         rec.failed(exc.error)
+    except DiskFull:
+        rec.stats.ended_by = "disk full"
     finally:
         _finish(source, rec, duration)
     return rec.stats
@@ -421,11 +451,13 @@ def _finish(source, rec: Recorder, duration: float | None = None) -> None:
     ch = tail() if tail is not None else None
     if ch is not None and duration is not None:
         ch, _ = within_duration(ch, rec.first_dev, duration)
-    if ch is not None and rec.stats.write_error is None:
+    if ch is not None and rec.stats.write_error is None and rec.stats.ended_by != "disk full":
         try:
             rec.add(ch)
         except WriteFailed as exc:
             rec.failed(exc.error)
+        except DiskFull:
+            rec.stats.ended_by = "disk full"
     source.close()
     rec.close()
 
@@ -604,6 +636,8 @@ def guided(source, path: Path, mode: str, poses: int, samples_per_pose: int,
         rec.stats.ended_by = "interrupted"
     except WriteFailed as exc:
         rec.failed(exc.error)
+    except DiskFull:
+        rec.stats.ended_by = "disk full"
     finally:
         _finish(source, rec)
     return rec.stats
@@ -728,6 +762,6 @@ def warm_up(source, path: Path, settings: WarmupCaptureSettings = DEFAULT_WARMUP
 
     stats = record(source, path, duration, lambda: state["done"] or stop(), on_update=update,
                    ros_imu=ros_imu, observer=observer)
-    if state["done"] and stats.write_error is None:
+    if state["done"] and stats.write_error is None and stats.ended_by != "disk full":
         stats.ended_by = tracker.reason
     return stats, tracker
