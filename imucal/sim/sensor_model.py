@@ -170,4 +170,6 @@ def gauss_markov_reference(rng: np.random.Generator, sigma: float, corr_s: float
 
 def random_walk_steps(rng, density: float, n: int, dt: float) -> np.ndarray:
     """n×3 increments of a bias random walk with density (units/s/√Hz)."""
-    return rng.standard_normal((n, 3)) * (density * math.sqrt(dt))
+    steps = rng.standard_normal((n, 3))
+    steps *= density * math.sqrt(dt)  # in place: the same products
+    return steps

@@ -676,6 +676,7 @@ class Simulation:
             if s.noise.accel_gm_sigma > 0 else None
         gm_g = GaussMarkov(rng, s.noise.gyro_gm_sigma, s.noise.gyro_gm_tau_s, dt_int) \
             if s.noise.gyro_gm_sigma > 0 else None
+        still = isinstance(self.trajectory, tj.Still)
         for k0 in range(0, n_int, BLOCK):
             k = np.arange(k0, min(k0 + BLOCK, n_int))
             t = k * dt_int
@@ -683,19 +684,34 @@ class Simulation:
             temp = self.temperature(t)
             dtemp = (temp - s.temp_ref_c)[:, None]
             up = np.array([0.0, 0.0, self.gravity])
-            f = quat.rotate_inverse(m.q, m.accel + up)
-            w = m.omega + quat.rotate_inverse(m.q, self.earth_rate)
+            # a still sensor (one attitude, no motion): every row is its first row's, rotated
+            # once and repeated (the same element-wise operations on the same values: the same
+            # bits as rotating every row)
+            rows = slice(0, 1) if still else slice(None)
+            f = quat.rotate_inverse(m.q[rows], m.accel[rows] + up)
+            w = m.omega[rows] + quat.rotate_inverse(m.q[rows], self.earth_rate)
+            if still:
+                f, w = np.repeat(f, len(k), axis=0), np.repeat(w, len(k), axis=0)
             if m.vib_accel is not None:
                 f = f + m.vib_accel
                 w = w + m.vib_gyro
             steps_a = random_walk_steps(rng, s.noise.accel_random_walk, len(k), dt_int)
             steps_g = random_walk_steps(rng, s.noise.gyro_random_walk, len(k), dt_int)
-            ba = rw_a + np.cumsum(steps_a, axis=0)
-            bg = rw_g + np.cumsum(steps_g, axis=0)
-            rw_a, rw_g = ba[-1], bg[-1]
+            ba = np.cumsum(steps_a, axis=0, out=steps_a)
+            ba += rw_a  # rw + cumsum: the same sums, in place
+            bg = np.cumsum(steps_g, axis=0, out=steps_g)
+            bg += rw_g
+            rw_a, rw_g = ba[-1].copy(), bg[-1].copy()
             if self.temp_poly is None:
-                acc = f @ e.accel_T.T + e.accel_bias + e.accel_tempco * dtemp + ba
-                gyr = w @ e.gyro_T.T + e.gyro_bias + e.gyro_tempco * dtemp + bg
+                # f·Tᵀ + bias + tempco·ΔT + walk, added left to right in place (the same sums)
+                acc = f @ e.accel_T.T
+                acc += e.accel_bias
+                acc += e.accel_tempco * dtemp
+                acc += ba
+                gyr = w @ e.gyro_T.T
+                gyr += e.gyro_bias
+                gyr += e.gyro_tempco * dtemp
+                gyr += bg
             else:
                 acc, gyr = self._warmup_sensor(f, w, dtemp)
                 acc += ba
@@ -704,8 +720,12 @@ class Simulation:
                 acc += gm_a.steps(rng, len(k))
             if gm_g is not None:
                 gyr += gm_g.steps(rng, len(k))
-            acc += rng.standard_normal(acc.shape) * sig_a
-            gyr += rng.standard_normal(gyr.shape) * sig_g
+            noise = rng.standard_normal(acc.shape)
+            noise *= sig_a
+            acc += noise
+            noise = rng.standard_normal(gyr.shape, out=noise)
+            noise *= sig_g
+            gyr += noise
             yield k, SensedBlock(t, m.q, m.omega, temp, acc, gyr)
 
     def blocks(self, adc_input: Callable[[SensedBlock], None] | None = None,
@@ -725,8 +745,10 @@ class Simulation:
             # inside it is left as it is: a simulation that never reaches it is unchanged)
             for col, x, scale in ((0, acc, scale_a), (3, gyr, scale_g)):
                 lo, hi = -32768 * scale, 32767 * scale
-                self.adc_clipped[col:col + 3] += np.count_nonzero((x < lo) | (x > hi), axis=0)
-                np.clip(x, lo, hi, out=x)
+                if x.min() < lo or x.max() > hi:  # (else nothing to count or clip)
+                    self.adc_clipped[col:col + 3] += np.count_nonzero((x < lo) | (x > hi),
+                                                                      axis=0)
+                    np.clip(x, lo, hi, out=x)
             if zi_a is None:
                 zi_a = signal.sosfilt_zi(self.sos_a)[:, :, None] * acc[0]
                 zi_g = signal.sosfilt_zi(self.sos_g)[:, :, None] * gyr[0]
