@@ -9,12 +9,50 @@ import math
 import numpy as np
 
 
+def _share_mathtext_cache() -> None:
+    """matplotlib's cache of parsed mathtext, shared by every renderer of this process.
+
+    matplotlib caches a parsed expression per ``MathTextParser`` (an ``lru_cache`` on its
+    ``_parse_cached`` method, keyed on the instance too), and every renderer makes a parser of
+    its own (``RendererBase.__init__`` → ``TextToPath``): each ``savefig`` makes three, so the
+    log axes' tick labels (``$\\mathdefault{10^{-2}}$`` …) of every Allan plot were parsed by
+    pyparsing again, ≈ 25 ms each, a quarter of a still recording's report. The parse depends
+    on the parser only through its output type ('path' for SVG; its fonts and grammar are the
+    class's), so the parses are cached once per output type and the same expression at the
+    same dpi, font and flags is the same result object matplotlib's own cache returns.
+    Where matplotlib has no such method (another version) nothing changes."""
+    import functools
+
+    from matplotlib.mathtext import MathTextParser
+
+    method = MathTextParser.__dict__.get("_parse_cached")
+    inner = getattr(method, "__wrapped__", None)
+    if inner is None or getattr(method, "_imucal_shared", False):
+        return
+
+    @functools.lru_cache(512)
+    def shared(output_type: str, parser: MathTextParser, *args):
+        return inner(parser, *args)
+
+    first: dict[str, MathTextParser] = {}
+
+    def parse_cached(self, *args):
+        output_type = getattr(self, "_output_type", None)
+        if not isinstance(output_type, str):
+            return inner(self, *args)
+        return shared(output_type, first.setdefault(output_type, self), *args)
+
+    parse_cached._imucal_shared = True  # type: ignore[attr-defined]
+    setattr(MathTextParser, "_parse_cached", parse_cached)  # noqa: B010 (not in its stubs)
+
+
 def _plt():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    _share_mathtext_cache()
     plt.rcParams.update({"svg.fonttype": "none", "font.size": 9, "axes.grid": True,
                          "grid.alpha": 0.3, "figure.dpi": 100, "font.family": "sans-serif"})
     return plt
