@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -231,6 +232,8 @@ def print_json(obj) -> None:
 
 
 def _plain(v):
+    if isinstance(v, float):  # (np.float64 too) first: most of a JSON document's values
+        return float(v) if math.isfinite(v) else None
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
@@ -241,9 +244,9 @@ def _plain(v):
         return bool(v)
     if isinstance(v, np.integer):
         return int(v)
-    if isinstance(v, (float, np.floating)):
+    if isinstance(v, np.floating):
         f = float(v)
-        return f if np.isfinite(f) else None
+        return f if math.isfinite(f) else None
     if isinstance(v, Path):
         return str(v)
     return v
