@@ -21,7 +21,12 @@ chooses it for kernels of plain arithmetic that are cheap per sample (``analysis
 (``tests/test_startup.py`` runs both). A kernel too slow interpreted names a vectorised twin,
 ``njit(..., plain=twin)`` (same arguments, same outputs to rounding, a test beside it keeps them
 equal); it then decides at every call, also after it was compiled, so a result depends only on
-the input and the caller, not on what ran before in the process. ``IMUCAL_JIT=always`` in the
+the input and the caller, not on what ran before in the process. A twin equal to its kernel to
+the last bit (a test keeps it so) may say ``njit(..., plain=twin, exact_above=rows)``: called on
+at least that many rows while numba is loaded already in the process, the compiled kernel runs
+even inside ``plain_below`` — the same bits, and cheaper there than the twin once numba's import
+is paid (loading one kernel from its cache ≈ 25 ms; a process that never loads numba runs the
+twin as before). ``IMUCAL_JIT=always`` in the
 environment turns it off (every kernel compiled).
 
 The package build compiles every kernel ahead (``imucal/_warmup.py``, which ``setup.py`` runs
@@ -85,6 +90,7 @@ class LazyKernel:
         self.py_func = f
         kwargs = dict(kwargs)
         self.plain = kwargs.pop("plain", None)
+        self.exact_above: int | None = kwargs.pop("exact_above", None)
         self._args, self._kwargs = args, kwargs
         self._dispatcher: Any = None
         functools.update_wrapper(self, f)
@@ -110,15 +116,20 @@ class LazyKernel:
     def __call__(self, *args, **kwargs):
         if self._dispatcher is None or self.plain is not None:
             limit = _plain_rows.get()
-            if limit and _rows(args) <= limit:
+            rows = _rows(args)
+            if limit and rows <= limit:
                 if self.plain is not None:
-                    return self.plain(*args, **kwargs)
+                    if self.exact_above is None or rows < self.exact_above or \
+                            "numba" not in sys.modules:
+                        return self.plain(*args, **kwargs)
+                    return self.compiled()(*args, **kwargs)  # the twin's bits, compiled
                 if "numba" not in sys.modules:  # loading numba costs more than interpreting
                     return self.py_func(*args, **kwargs)
         return self.compiled()(*args, **kwargs)
 
     def __getattr__(self, name: str) -> Any:  # signatures, overloads, … of the dispatcher
-        if name.startswith("__") or name in ("py_func", "plain", "_args", "_kwargs", "_dispatcher"):
+        if name.startswith("__") or name in ("py_func", "plain", "exact_above", "_args", "_kwargs",
+                                             "_dispatcher"):
             raise AttributeError(name)
         return getattr(self.compiled(), name)
 

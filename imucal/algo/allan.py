@@ -143,7 +143,14 @@ def _sums_plain(phase: np.ndarray, ms: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, parallel=True, nogil=True, plain=_sums_plain)
+SUMS_COMPILED_ROWS = 32768
+"""From this many rows :func:`_sums` runs compiled inside ``plain_below`` when numba is loaded
+already (its twin is its bits; ``imucal/_numba.py``): above ≈ 30,000 rows loading the kernel
+from numba's cache and running it costs less than the twin (100,000 rows × 6 columns, 40 τ:
+0.06 s against 0.14 s)."""
+
+
+@njit(cache=True, parallel=True, nogil=True, plain=_sums_plain, exact_above=SUMS_COMPILED_ROWS)
 def _sums(phase, ms):
     """Σ (x[i+2m] − 2x[i+m] + x[i])² for each m and column (phase N×d, C order); returns
     len(ms)×d. τ values in parallel; per τ one pass over the rows for six columns at a time
