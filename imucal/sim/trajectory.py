@@ -95,7 +95,12 @@ class PoseSequence:
         move = self.kinds[i] == 1
         s, ds, dds = min_jerk(np.where(move, tau, 0.0))
         r = self.rotvec[i]
-        q = quat.multiply(self.q_start[i], quat.from_rotvec(s[:, None] * r))
+        # a hold's rotation vector is 0·0 = +0, whose exp is exactly [1, 0, 0, 0]: only the
+        # moves' rows go through from_rotvec (row by row the same operations, the same bits)
+        turn = np.empty((len(t), 4))
+        turn[:] = (1.0, 0.0, 0.0, 0.0)
+        turn[move] = quat.from_rotvec(s[move, None] * r[move])
+        q = quat.multiply(self.q_start[i], turn)
         omega = (ds / length)[:, None] * r
         h, sx, sy = self.lift[i].T
         up = h * 2 * np.pi**2 / length**2 * np.cos(2 * np.pi * tau) * move
