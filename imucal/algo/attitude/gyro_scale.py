@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import cast
 
@@ -133,6 +133,17 @@ def _integrate(rate: _ScaledRate, t: np.ndarray) -> Iterable[tuple[int, int, np.
     return integrated_blocks(cast(np.ndarray, rate), t)
 
 
+def _rotate() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``quat.rotate``, or its compiled twin (:func:`imucal.algo.attitude.kernels.rotate`, the
+    same formula to rounding: tests/test_attitude.py) where numba is loaded already: a third
+    of a misfit's time was numpy's temporaries of the rotation."""
+    if "numba" in sys.modules:
+        from imucal.algo.attitude import kernels
+
+        return cast(Callable[[np.ndarray, np.ndarray], np.ndarray], kernels.rotate)
+    return quat.rotate
+
+
 def _window_means(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, bias: np.ndarray,
                   scale: float, pieces: list[slice], w: int) -> list[np.ndarray]:
     """Per piece, the unit directions of the accelerometer's means in frame I over windows of
@@ -149,7 +160,8 @@ def _window_means(gyro: np.ndarray, accel: np.ndarray, t: np.ndarray, bias: np.n
             rotated: Iterable[tuple[int, int, np.ndarray]] = (
                 (s, min(m * w, s + step), a[s:s + step]) for s in range(0, m * w, step))
         else:
-            rotated = ((s, e, quat.rotate(q, a[s:e])) for s, e, q
+            rotate = _rotate()
+            rotated = ((s, e, rotate(q, a[s:e])) for s, e, q
                        in _integrate(_ScaledRate(g, bias, scale), tp))
         sums = np.zeros((m, 3))
         for s, e, ai in rotated:
