@@ -1359,6 +1359,17 @@ def reference_free_score(data: ImuData, gain: float, held: np.ndarray,
     return float(np.sqrt(np.mean(e * e)))
 
 
+REFERENCE_FREE_NO_OPTIMUM = (
+    "the reference-free score found no optimum inside the grid for this recording: its best is "
+    "the grid's lowest gain ({value:g}, T {tc:.3g} s), the accelerometer-alone end, where the "
+    "score keeps falling (on simulated flights the true optimum is then far higher, K ≈ 0.99); "
+    "a wider grid leads further that way. Give a reference (--reference, or a recording with "
+    "ground truth), or fuse with the gain or time constant (--gain, --time-constant) that a "
+    "sweep with truth picks on a similar recording")
+"""sweep's warning (docs/conventions.md §3.6) when the reference-free best is the grid's first
+(lowest) gain."""
+
+
 @dataclass
 class SweepResult:
     method: str
@@ -1483,8 +1494,14 @@ def sweep(data: ImuData, method: str, values: np.ndarray | None, q_true: np.ndar
     grid_vals = sorted(grid)
     if len(grid_vals) > 1 and float(vals[i]) in (grid_vals[0], grid_vals[-1]):
         edge = "first" if float(vals[i]) == grid_vals[0] else "last"
-        warnings.append(f"the best value is the grid's {edge} ({vals[i]:g}): the optimum may lie "
-                        f"beyond it; widen the grid ({grid_option or '--gains'})")
+        if kind == "reference_free_deg" and edge == "first":
+            # the low-gain edge is the accelerometer-alone end: on simulated flights the
+            # reference-free score keeps falling towards K = 0 while truth's optimum is K ≈ 0.99
+            # (docs/findings T12-13); a wider grid only leads further that way
+            warnings.append(REFERENCE_FREE_NO_OPTIMUM.format(value=vals[i], tc=tcs[i]))
+        else:
+            warnings.append(f"the best value is the grid's {edge} ({vals[i]:g}): the optimum "
+                            f"may lie beyond it; widen the grid ({grid_option or '--gains'})")
     return SweepResult(method, param, vals, score_arr, kind, float(vals[i]), etc, tcs,
                        float(score_arr[i]), float(tcs[i]),
                        np.array([v not in grid for v in vals]), warnings)
