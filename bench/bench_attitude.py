@@ -261,31 +261,45 @@ def speed(n: int) -> None:
 
 
 
-def reference_free(seeds=(1, 2, 3, 4, 5)) -> None:
-    """How well the reference-free score picks the complementary gain truth would pick."""
+def reference_free(seeds=range(30)) -> None:
+    """How well the reference-free score picks the complementary gain truth would pick: sweep's
+    default grid and refinement, with and without truth, on simulated 120 s flights (seeds 0–9
+    tried the score's variants, 10–19 held out, 20–29 fresh after both); the ratio is the truth
+    RMSE at the reference-free choice over the truth-best RMSE (imucal/analysis/fuse.py
+    reference_free_score, README "sweep")."""
+    import statistics
     import tempfile
 
-    from imucal.analysis.fuse import parse_range, sweep
+    from imucal.analysis.fuse import sweep
     from imucal.io.load import load_imu
     from imucal.sim.simulator import SimSettings, simulate
 
-    vals = parse_range("0.8:0.995:0.005")
     print("\nreference-free complementary gain choice on simulated 120 s flights (hover pauses):")
+    ratios: dict[int, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
             p = Path(tmp) / f"f{seed}.mcap"
             simulate(SimSettings(scenario="flight", seed=seed)).write(p)
             d = load_imu(p)
-            truth = sweep(d, "complementary", vals, d.truth_q)
+            truth = sweep(d, "complementary", None, d.truth_q)
             try:
-                free = sweep(d, "complementary", vals, None)
+                free = sweep(d, "complementary", None, None)
             except ImucalError as exc:
                 print(f"  seed {seed}: {exc}")
                 continue
-            i = int(np.argmin(np.abs(vals - free.best)))
-            print(f"  seed {seed}: truth picks K = {truth.best:.3f} ({np.nanmin(truth.scores):.2f}°),"
-                  f" reference-free picks K = {free.best:.3f} (truth RMSE there "
-                  f"{truth.scores[i]:.2f}°)")
+            at = inclination_rmse_deg(fuse(d, fuse_settings("complementary",
+                                                              gain=free.best)).q, d.truth_q)
+            ratios[seed] = at / truth.best_score
+            edge = " (no optimum inside the grid)" if any(
+                "no optimum" in w for w in free.warnings) else ""
+            print(f"  seed {seed}: truth picks K = {truth.best:.4f} ({truth.best_score:.3f}°), "
+                  f"reference-free picks K = {free.best:.4f}{edge} (truth RMSE there {at:.3f}°, "
+                  f"ratio {ratios[seed]:.3f})")
+    for name, lo, hi in (("seeds 0–9 (tuned)", 0, 10), ("seeds 10–19 (held out)", 10, 20),
+                         ("seeds 20–29 (fresh)", 20, 30)):
+        r = [v for k, v in ratios.items() if lo <= k < hi]
+        if r:
+            print(f"  {name}: ratio median {statistics.median(r):.3f}, worst {max(r):.3f}")
 
 
 COMPARED = ("vqf", "vqf-offline", "quaternion", "smoother", "compensation", "gyro")

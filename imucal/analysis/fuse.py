@@ -1339,7 +1339,35 @@ def reference_free_score(data: ImuData, gain: float, held: np.ndarray,
     and the estimate at the interval's start is compared with the tilt of the low-passed
     accelerometer, which is a good reference only when the sensor is quasi-static. A gain too
     low carries the accelerometer's linear accelerations of the preceding motion into it; a
-    gain too high lets the gyro drift."""
+    gain too high lets the gyro drift.
+
+    How well it tracks truth (finding T12-13; README "sweep"; ``bench/bench_attitude.py
+    --only free`` prints it): the truth RMSE at the gain sweep picks with this score
+    (default grid and refinement) over the truth-best RMSE, simulated 120 s flights; "edge":
+    how many ran to the grid's lowest gain (sweep then warns that the score found no optimum):
+
+    ========================================  ===============  ===============  ===============
+    score                                     seeds 0–9        seeds 10–19      seeds 20–29
+                                              median / worst   median / worst   median / worst
+    ========================================  ===============  ===============  ===============
+    this one (guard 1 s, RMS of each          1.123 / 1.300    1.081 / 1.256    1.039 / 1.302
+    interval's first 0.5 s), kept             edge 5           edge 3           edge 4
+    guards 1 and 2 s averaged, median over    1.091 / 1.233    1.049 / 1.292    1.072 / 1.323
+    the intervals of each one's RMS           edge 1           edge 2           edge 2
+    guard 1 s, first 0.25 s, median over the  1.055 / 1.239    1.060 / 1.180    1.057 / 1.315
+    intervals                                 edge 1           edge 1           edge 3
+    guards 1 and 2 s, first 0.25 s, median    1.141 / 1.407    1.065 / 1.235
+    ========================================  ===============  ===============  ===============
+
+    On the BROAD trials the score accepts (06, 09, 32: the other nine have too few rests after
+    motion), against the truth-best over a 33-point grid of T (0.01–100 s) on the movement
+    samples: 1.239, 1.535, 3.418 (kept); 1.088, 1.351, 3.117 (guards 1+2 s, median); 1.244,
+    1.542, 3.459 (1 s, 0.25 s, median); 1.089, 1.351, 3.132 (1+2 s, 0.25 s, median). On that
+    33-point grid without refinement (seeds 0–9): longer guards alone (2, 4 or 8 s) or 2+4 s
+    start in the manoeuvres and make the gyro alone (T = 100 s) best, worst ratio 8.7 (seed 0);
+    1+2+4 s averaged: worst 2.5. None was kept: each variant that did better on seeds 0–9 or
+    10–19 did worse on another set (the fresh seeds 20–29, or BROAD), by about the seeds'
+    scatter — the variants only move which recordings fail."""
     scored = held if scored is None else scored
     from scipy.ndimage import uniform_filter1d
 
@@ -1362,7 +1390,8 @@ def reference_free_score(data: ImuData, gain: float, held: np.ndarray,
 REFERENCE_FREE_NO_OPTIMUM = (
     "the reference-free score found no optimum inside the grid for this recording: its best is "
     "the grid's lowest gain ({value:g}, T {tc:.3g} s), the accelerometer-alone end, where the "
-    "score keeps falling (on simulated flights the true optimum is then far higher, K ≈ 0.99); "
+    "score keeps falling (on 11 of 12 simulated flights where it did, the true optimum was "
+    "K ≈ 0.98–0.99); "
     "a wider grid leads further that way. Give a reference (--reference, or a recording with "
     "ground truth), or fuse with the gain or time constant (--gain, --time-constant) that a "
     "sweep with truth picks on a similar recording")
