@@ -4,7 +4,8 @@ import json
 
 from conftest import make_session, run_here
 
-from imucal.analysis.fuse import sweep
+from imucal.analysis.fuse import fuse, inclination_rmse_deg, sweep
+from imucal.analysis.fuse_settings import fuse_settings
 from imucal.io.load import load_imu
 
 
@@ -26,3 +27,11 @@ def test_reference_free_best_at_the_low_edge_says_no_optimum(tmp_path, sim_dir):
     d = load_imu(session)
     truth = sweep(d, "complementary", None, d.truth_q)
     assert truth.best > 0.98  # the true optimum: far beyond the grid's other end
+    # the default grid too: the lowest gain (T 0.01 s), said the same way; the truth RMSE there
+    # is 1.169 × the truth-best (README "sweep", reference_free_score's docstring: seed 9)
+    free = sweep(load_imu(csv), "complementary", None, None)
+    assert abs(free.best_time_constant_s - 0.01) < 1e-9
+    assert any("found no optimum inside the grid" in w for w in free.warnings)
+    at = inclination_rmse_deg(fuse(d, fuse_settings("complementary", gain=free.best)).q,
+                              d.truth_q)
+    assert 1.15 < at / truth.best_score < 1.19

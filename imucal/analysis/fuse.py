@@ -1356,18 +1356,21 @@ def reference_free_score(data: ImuData, gain: float, held: np.ndarray,
     the intervals of each one's RMS           edge 1           edge 2           edge 2
     guard 1 s, first 0.25 s, median over the  1.055 / 1.239    1.060 / 1.180    1.057 / 1.315
     intervals                                 edge 1           edge 1           edge 3
-    guards 1 and 2 s, first 0.25 s, median    1.141 / 1.407    1.065 / 1.235
+    guards 1 and 2 s, first 0.25 s, median    1.141 / 1.407    1.065 / 1.235    1.090 / 1.314
+                                              edge 2           edge 2           edge 2
     ========================================  ===============  ===============  ===============
 
-    On the BROAD trials the score accepts (06, 09, 32: the other nine have too few rests after
+    On the BROAD trials the score accepts (06, 09, 32: the other seven have too few rests after
     motion), against the truth-best over a 33-point grid of T (0.01–100 s) on the movement
     samples: 1.239, 1.535, 3.418 (kept); 1.088, 1.351, 3.117 (guards 1+2 s, median); 1.244,
     1.542, 3.459 (1 s, 0.25 s, median); 1.089, 1.351, 3.132 (1+2 s, 0.25 s, median). On that
     33-point grid without refinement (seeds 0–9): longer guards alone (2, 4 or 8 s) or 2+4 s
-    start in the manoeuvres and make the gyro alone (T = 100 s) best, worst ratio 8.7 (seed 0);
-    1+2+4 s averaged: worst 2.5. None was kept: each variant that did better on seeds 0–9 or
-    10–19 did worse on another set (the fresh seeds 20–29, or BROAD), by about the seeds'
-    scatter — the variants only move which recordings fail."""
+    pick T = 100 s (the gyro alone) on some seeds, worst ratio 8.7 (seed 0); 1+2+4 s averaged:
+    worst 2.5. None was kept. The variants were chosen by looking at seeds 0–19 together, so
+    seeds 10–19 stopped being held out; seeds 20–29, drawn after, decide: every variant is worse
+    there than this score (median and worst). The last one passes the 10–19 and BROAD test but
+    is worse on 0–9 and 20–29; the differences are of the seeds' scatter — the variants only
+    move which recordings fail."""
     scored = held if scored is None else scored
     from scipy.ndimage import uniform_filter1d
 
