@@ -138,9 +138,11 @@ def _qgc(path):
     return out
 
 
-def ardupilot_correct(v_frd, temp, p, tag, imu=1):
+def ardupilot_correct(v_frd, temp, p, tag, imu=1, early=False, caltemp=None):
     """ArduPilot's documented INS_TCAL correction: v −= P(T − 35) − P(CALTEMP − 35) with
-    P(x) = (c1·x + c2·x² + c3·x³)·1e−6, T and CALTEMP constrained to TMIN … TMAX."""
+    P(x) = (c1·x + c2·x² + c3·x³)·1e−6, T and CALTEMP constrained to TMIN … TMAX. ``early``:
+    the first firmware with temperature learning, which corrected about (TMIN + TMAX)/2
+    (AP_InertialSensor_tempcal.cpp, correct_sensor, ArduPilot commit 095c606d)."""
     pre = f"INS_TCAL{imu}_"
     c = np.array([[p[f"{pre}{tag}{k}_{ax}"] for ax in "XYZ"] for k in (1, 2, 3)])  # 3 × 3 axes
 
@@ -149,9 +151,10 @@ def ardupilot_correct(v_frd, temp, p, tag, imu=1):
         return (c[0] + (c[1] + c[2] * x) * x) * x * 1e-6
 
     tmin, tmax = p[f"{pre}TMIN"], p[f"{pre}TMAX"]
-    caltemp = p[f"INS_{tag}{imu}_CALTEMP"]
+    caltemp = p[f"INS_{tag}{imu}_CALTEMP"] if caltemp is None else caltemp
+    ref = 0.5 * (tmin + tmax) if early else 35.0
     t = np.clip(temp, tmin, tmax)
-    return v_frd - (poly(t - 35.0) - poly(np.clip(caltemp, tmin, tmax) - 35.0))
+    return v_frd - (poly(t - ref) - poly(np.clip(caltemp, tmin, tmax) - ref))
 
 
 def px4_correct(v_frd, temp, p, tag, inst=0):
@@ -561,6 +564,68 @@ def test_ardupilot_tclr_learning_records(tmp_path):
     _df_file(plain, {"ATT": (0x82, "QfffHH", "TimeUS,Roll,Pitch,Yaw,ErrRP,ErrYaw")},
              [("ATT", [1000, 0.0, 0.0, 0.0, 0, 0])])
     assert_one_line_error(run_here("tempcal", plain, "--tclr", check=False), "no TCLR records",
+                          "drop --tclr")
+
+
+def test_ardupilot_tclr_early_layout(tmp_path):
+    """The first firmware's TCLR layout (TimeUS,I,Si,Temp,TDiff,X,Y,Z: Si the sensor, no
+    count) is read as the current one: the same fit, and --ardupilot written about
+    (TMIN + TMAX)/2, as that firmware corrects, reproduces imucal's change; a layout imucal
+    does not know is refused in one line."""
+    from test_logs import _df_file
+
+    t = np.arange(15.0, 45.01, 0.5)
+    c_g = np.array([[0.0, 2e-3, -3e-5, 1e-6], [0.0, -1e-3, 2e-5, 0.0], [0.0, 5e-4, 0.0, -8e-7]])
+    c_a = np.array([[0.0, 4e-3, 1e-4, -2e-6], [0.0, -2e-3, 0.0, 3e-6], [0.0, 1e-3, -5e-5, 0.0]])
+
+    def curve(c, x):
+        return (np.asarray(x)[..., None] - 30.0) ** np.arange(4) @ c.T
+
+    gyro = curve(c_g, t) + np.array([0.01, -0.02, 0.005])
+    accel = curve(c_a, t) - curve(c_a, t[:1])
+    early, current = [], []
+    for i in range(t.size):  # logged in FRD
+        for s, v in ((0, accel[i]), (1, gyro[i])):
+            early.append(("TCLR", [i * 10**6, 0, s, t[i], t[i] - 30.0, *(v * FRD)]))
+            current.append(("TCLR", [i * 10**6, 0, s, t[i], *(v * FRD), 400]))
+    old, new = tmp_path / "old.bin", tmp_path / "new.bin"
+    _df_file(old, {"TCLR": (0x81, "QBBfffff", "TimeUS,I,Si,Temp,TDiff,X,Y,Z")}, early)
+    _df_file(new, {"TCLR": (0x81, "QBBffffI", "TimeUS,I,SType,Temp,X,Y,Z,NSamp")}, current)
+    proc = run_here("tempcal", old, "--tclr", "-o", tmp_path / "old.json",
+                    "--ardupilot", tmp_path / "old.parm")
+    assert "early layout (TimeUS,I,Si,Temp,TDiff,X,Y,Z)" in proc.stderr
+    assert "about (TMIN + TMAX)/2" in proc.stderr
+    run_here("tempcal", new, "--tclr", "-o", tmp_path / "new.json")
+    a, b = read_calibration(tmp_path / "old.json"), read_calibration(tmp_path / "new.json")
+    grid = np.linspace(15, 45, 61)
+    ref = a.reference_temperature_c
+    assert ref == b.reference_temperature_c == pytest.approx(30.0)
+    for ma, mb, c, tol in ((a.temperature.gyro, b.temperature.gyro, c_g, 1e-5),
+                           (a.temperature.accel, b.temperature.accel, c_a, 1e-4)):
+        np.testing.assert_allclose(ma.change(grid, ref), mb.change(grid, ref), atol=1e-9)
+        assert np.abs(ma.change(grid, ref) - (curve(c, grid) - curve(c, ref))).max() < tol
+    p = _parm(tmp_path / "old.parm")
+    assert p["INS_TCAL1_TMIN"] == 15.0 and p["INS_TCAL1_TMAX"] == 45.0
+    zero = np.zeros((grid.size, 3))
+    for tag, model in (("ACC", a.temperature.accel), ("GYR", a.temperature.gyro)):
+        fw = -ardupilot_correct(zero, grid, p, tag, early=True, caltemp=20.0) * FRD
+        assert np.abs(fw - model.change(grid, 20.0)).max() < 1e-6
+        # the same file read by current firmware (about 35 °C) would be off: the test can fail
+        off = -ardupilot_correct(zero, grid, p, tag, caltemp=20.0) * FRD
+        assert np.abs(off - model.change(grid, 20.0)).max() > 1e-5
+    # the current layout's file is still written about 35 °C
+    run_here("tempcal", new, "--tclr", "--ardupilot", tmp_path / "new.parm")
+    q = _parm(tmp_path / "new.parm")
+    fw = -ardupilot_correct(zero, grid, q, "GYR", caltemp=20.0) * FRD
+    assert np.abs(fw - b.temperature.gyro.change(grid, 20.0)).max() < 1e-6
+    js = json.loads(run_here("tempcal", old, "--tclr", "--json").stdout)
+    assert js["temperature_model"]["samples"] == 100 * t.size  # each early record counted as its 100 at least
+    # a layout neither: one line naming it
+    odd = tmp_path / "odd.bin"
+    _df_file(odd, {"TCLR": (0x81, "QBfff", "TimeUS,I,Temp,A,B")},
+             [("TCLR", [10**6, 0, 20.0, 0.0, 0.0])])
+    assert_one_line_error(run_here("tempcal", odd, "--tclr", check=False),
+                          "TCLR records in a layout imucal does not read (TimeUS,I,Temp,A,B)",
                           "drop --tclr")
 
 

@@ -140,7 +140,7 @@ def tempcal_cmd(
         from imucal.logs.dataflash import FORMAT as DATAFLASH
         from imucal.logs.tclr import read_tclr
 
-        inst, a, g = read_tclr(session, imu)
+        inst, a, g, early_tclr = read_tclr(session, imu)
         result = tempcal_from_bins((a.temp_c, a.value, a.count), (g.temp_c, g.value, g.count),
                                    f"{session.name} TCLR I={inst}", settings, static,
                                    static_json, shown=f"{session} TCLR I={inst}")
@@ -148,7 +148,17 @@ def tempcal_cmd(
         data = None  # the TCLR records are the input: no samples loaded
         log_imu: int | None = inst
         tclr_source: str | None = f"{DATAFLASH}:TCLR[{inst}]"
+        if early_tclr:
+            from imucal.logs.tclr import EARLY_LAYOUT, EARLY_MIN_SAMPLES
+
+            result.warnings.append(
+                f"TCLR records in the early layout ({EARLY_LAYOUT}): no sample counts, each "
+                f"counted as the {EARLY_MIN_SAMPLES} that firmware averaged at least"
+                + ("; --ardupilot is written about (TMIN + TMAX)/2, as that firmware corrects "
+                   "(current firmware corrects about 35 °C: learn again with it to use it there)"
+                   if ardupilot is not None else ""))
     else:
+        early_tclr = False
         data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, imu=imu,
                           topic=topic, truth=False)
         result = tempcal(data, settings, static, static_json)
@@ -176,7 +186,9 @@ def tempcal_cmd(
 
         with atomic_output(ardupilot) as tmp:
             write_ardupilot_params(tmp, exported, ardupilot_imu, with_caltemp=static is not None,
-                                   source=result.source)
+                                   source=result.source,
+                                   reference_c=0.5 * sum(exported.valid_range_c)
+                                   if early_tclr else None)
     if px4 is not None:
         from imucal.io.px4_params import write_px4_params
 

@@ -6,6 +6,11 @@ mean temperature ``Temp`` (°C) and the mean ``X, Y, Z`` of the samples since th
 (FRD; the accelerometer's relative to its first record), over ``NSamp`` samples. These are
 temperature bins already: ``imucal tempcal --tclr`` fits them (docs/temperature-calibration.md).
 Values are returned in imucal's sensor frame, (x, −y, −z) (docs/conventions.md §2).
+
+The first firmware with temperature learning logged the same records as
+``TimeUS,I,Si,Temp,TDiff,X,Y,Z``: ``Si`` is the sensor as ``SType`` is (0 accelerometer, 1 gyro),
+``TDiff`` the temperature less its reference, and no sample count (each record averages at
+least 100 samples). That firmware also corrected about (TMIN + TMAX)/2, not 35 °C.
 """
 
 from __future__ import annotations
@@ -28,9 +33,17 @@ class TclrBins:
     count: np.ndarray
 
 
-def read_tclr(path: str | Path, imu: int | None = None) -> tuple[int, TclrBins, TclrBins]:
-    """(IMU instance, accelerometer bins, gyro bins) of the log's TCLR records; ``imu`` is the
-    instance (0-based ``I``), default the first one logged."""
+EARLY_LAYOUT = "TimeUS,I,Si,Temp,TDiff,X,Y,Z"
+"""The TCLR fields of the first firmware with temperature learning (no sample count)."""
+EARLY_MIN_SAMPLES = 100
+"""What that firmware averaged at least into each record: the count given its records."""
+
+
+def read_tclr(path: str | Path, imu: int | None = None
+              ) -> tuple[int, TclrBins, TclrBins, bool]:
+    """(IMU instance, accelerometer bins, gyro bins, early) of the log's TCLR records; ``imu``
+    is the instance (0-based ``I``), default the first one logged. ``early``: the records are in
+    :data:`EARLY_LAYOUT` (counts are then :data:`EARLY_MIN_SAMPLES`, a lower bound)."""
     from pymavlink import DFReader
 
     from imucal.logs.dataflash import looks_like_dataflash
@@ -47,10 +60,21 @@ def read_tclr(path: str | Path, imu: int | None = None) -> tuple[int, TclrBins, 
         raise ImucalError(f"{path}: not a readable DataFlash log ({type(exc).__name__}: "
                           f"{exc})") from None
     rows: list[tuple[int, int, float, float, float, float, int]] = []
+    early = False
     try:
         while (m := reader.recv_match(type="TCLR")) is not None:
-            rows.append((int(m.I), int(m.SType), float(m.Temp), float(m.X), float(m.Y),
-                         float(m.Z), int(m.NSamp)))
+            fields = set(m.get_fieldnames())
+            if {"I", "SType", "Temp", "X", "Y", "Z", "NSamp"} <= fields:
+                sensor, count = int(m.SType), int(m.NSamp)
+            elif {"I", "Si", "Temp", "X", "Y", "Z"} <= fields:
+                sensor, count, early = int(m.Si), EARLY_MIN_SAMPLES, True
+            else:
+                raise ImucalError(
+                    f"{path}: TCLR records in a layout imucal does not read "
+                    f"({','.join(m.get_fieldnames())}); it reads TimeUS,I,SType,Temp,X,Y,Z,NSamp "
+                    f"and {EARLY_LAYOUT}: drop --tclr to fit the IMU samples instead")
+            rows.append((int(m.I), sensor, float(m.Temp), float(m.X), float(m.Y),
+                         float(m.Z), count))
     finally:
         reader.filehandle.close()
     if not rows:
@@ -68,4 +92,4 @@ def read_tclr(path: str | Path, imu: int | None = None) -> tuple[int, TclrBins, 
         sel = (a[:, 0] == inst) & (a[:, 1] == stype)
         return TclrBins(a[sel, 2], a[sel, 3:6] * FRD_TO_SENSOR, a[sel, 6].astype(np.int64))
 
-    return inst, bins(0), bins(1)
+    return inst, bins(0), bins(1), early
