@@ -411,6 +411,35 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
     return False
 
 
+def _ascii_fallback(exc: UnicodeError) -> tuple[str, int]:
+    """The codec error handler: each character the stream cannot encode as its ASCII fallback."""
+    if not isinstance(exc, UnicodeEncodeError):
+        raise exc
+    from imucal.console_text import FALLBACKS
+
+    return "".join(FALLBACKS.get(ch, "?") for ch in exc.object[exc.start:exc.end]), exc.end
+
+
+def degrade_console_encoding() -> None:
+    """Point stdout and stderr at an error handler that writes ASCII fallbacks for what their
+    encoding cannot hold (an ISO-8859-1 locale, ``PYTHONIOENCODING=cp1252``): a run that worked
+    ends as one (docs/conventions.md §3), its tables readable; files are UTF-8 regardless."""
+    import codecs
+
+    try:
+        codecs.lookup_error("imucal-ascii")
+    except LookupError:
+        codecs.register_error("imucal-ascii", _ascii_fallback)
+    for stream in (sys.stdout, sys.stderr):
+        enc = (getattr(stream, "encoding", None) or "").lower().replace("-", "").replace("_", "")
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is None or enc.startswith("utf"):
+            continue
+        with contextlib.suppress(Exception):  # a wrapped or closed stream: leave it as it is
+            stream.flush()
+            reconfigure(errors="imucal-ascii")
+
+
 def main() -> None:
     """Entry point: user errors become one line on stderr and exit code 2, never a traceback.
 
@@ -419,6 +448,7 @@ def main() -> None:
     as internal errors; anything else is an internal error with a hint to report it."""
     import warnings
 
+    degrade_console_encoding()
     click = _click_exceptions()
     debug = bool(os.environ.get("IMUCAL_DEBUG"))
     if not debug:

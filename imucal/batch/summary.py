@@ -418,7 +418,7 @@ def write_summary_csv(path: str | Path, doc: dict[str, Any]) -> None:
     flagged: dict[str, list[str]] = {}
     for o in doc["outliers"]:
         flagged.setdefault(o["board"], []).append(o["parameter"])
-    with open(path, "w", newline="") as f:
+    with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(["file", "board", "ok", "error", *names, "outliers", "warnings"])
         for r in doc["results"]:

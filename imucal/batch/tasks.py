@@ -209,7 +209,7 @@ def read_summary(path: str) -> dict[str, float | str]:
     """The numbers of a report's ``--summary`` CSV (imucal/report/session_report.py), keyed
     ``table.name[.axis]``; the gain-sweep grid is left out (its best value is kept)."""
     out: dict[str, float | str] = {}
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8") as f:
         for r in csv.DictReader(f):
             if r["table"] == "sweep" and "=" in r["name"]:
                 continue

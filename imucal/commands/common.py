@@ -20,10 +20,26 @@ from imucal.io.imu_csv import GyroUnit as GyroUnitName
 from imucal.session.compression import Compression, Layout
 
 if TYPE_CHECKING:
+    from rich.text import Text
+
     from imucal.io.imu_data import ImuData
     from imucal.session.model import Session
 
-class _Console(Console):
+class _DegradingConsole(Console):
+    """Rich's console writing, on a stream whose encoding lacks a character (an ISO-8859-1
+    locale, ``PYTHONIOENCODING=cp1252``), its ASCII fallback (imucal/console_text.py) before
+    the text is laid out, so the tables keep their columns: "m/s^2/sqrt Hz" for "m/s²/√Hz"."""
+
+    def render_str(self, text: str, **kwargs: Any) -> Text:
+        enc = self.encoding
+        if not enc.startswith("utf"):
+            from imucal.console_text import degrade
+
+            text = degrade(text, enc)
+        return super().render_str(text, **kwargs)
+
+
+class _Console(_DegradingConsole):
     """Rich's console, but a closed stdout pipe (`imucal info X | head -1`) goes to the error
     boundary as every other closed pipe does (imucal/cli.py: quiet, exit code 141), where Rich
     would end the process with exit code 1 of its own."""
@@ -35,7 +51,7 @@ class _Console(Console):
 
 
 console = _Console(highlight=False, soft_wrap=True)
-err_console = Console(stderr=True, highlight=False)
+err_console = _DegradingConsole(stderr=True, highlight=False)
 
 
 def progress_shown() -> bool:

@@ -372,7 +372,8 @@ def demo_cmd(
     try:
         output.mkdir(exist_ok=True)
         (output / DEMO_MARKER).write_text("written by `imucal demo`: a later demo may replace "
-                                          "the files in this folder\n")
+                                          "the files in this folder\n",
+                                          encoding="utf-8")
     except OSError as exc:
         raise ImucalError(describe_os_error(exc, output)) from None
     paths = {k: output / f"{k}.mcap" for k in DEMO_SESSIONS}

@@ -71,7 +71,7 @@ def write_ardupilot_params(path: str | Path, tc: TemperatureCorrection, imu: int
 def read_params(path: str | Path) -> dict[str, float]:
     """A .parm file's values (``NAME VALUE`` or ``NAME,VALUE``; ``#`` comments)."""
     out = {}
-    for line in Path(path).read_text().splitlines():
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
         line = line.split("#", 1)[0].strip()
         if line:
             name, value = line.replace(",", " ").split()[:2]

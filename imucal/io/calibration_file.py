@@ -311,7 +311,7 @@ def read_calibration_json(path: str | Path) -> dict[str, Any]:
         raise ImucalError(f"{path}: {path.stat().st_size:,} bytes is not a calibration "
                           f"file (they are a few kB; at most {MAX_FILE_BYTES:,} bytes are read)")
     try:
-        d = json.loads(path.read_text())
+        d = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ImucalError(f"{path}: not valid JSON ({exc.args[0] if exc.args else exc})") from None
     except RecursionError:
@@ -461,7 +461,7 @@ def write_calibration(path: str | Path, cal: Calibration | dict[str, Any]) -> No
         # the inputs that lead to it); never write a file that would corrupt every later use
         raise ImucalError(f"refusing to write a calibration holding a non-finite number at "
                           f"{bad}: the inputs gave no valid calibration (please report it)")
-    Path(path).write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+    Path(path).write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
 def _non_finite(obj: Any, where: str = "") -> str | None:

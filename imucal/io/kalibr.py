@@ -63,4 +63,4 @@ def write_kalibr_yaml(path: str | Path, values: dict, topic: str | None = None,
         f"update_rate: {values['update_rate']:.6g}   # Hz",
         "",
     ]
-    Path(path).write_text("\n".join(lines))
+    Path(path).write_text("\n".join(lines), encoding="utf-8")

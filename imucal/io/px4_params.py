@@ -76,13 +76,13 @@ def write_px4_params(path: str | Path, tc: TemperatureCorrection, instance: int 
     for name, value, kind in px4_params(tc, instance, accel_id, gyro_id):
         v = str(int(value)) if kind == INT32 else f"{value:.9g}"
         lines.append(f"1\t1\t{name}\t{v}\t{kind}")
-    Path(path).write_text("\n".join(lines) + "\n")
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 def read_params(path: str | Path) -> dict[str, float]:
     """A QGC .params file's values by name."""
     out = {}
-    for line in Path(path).read_text().splitlines():
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
         if line.strip() and not line.startswith("#"):
             parts = line.split("\t")
             out[parts[2]] = float(parts[3])

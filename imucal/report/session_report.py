@@ -318,7 +318,7 @@ def _drift_rows(c: ReportContent, source: str) -> list[list]:
 
 
 def write_summary(path: str | Path, rows: list[list]) -> None:
-    with open(path, "w", newline="") as f:
+    with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(SUMMARY_COLUMNS)
         w.writerows(rows)
