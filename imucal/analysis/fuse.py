@@ -84,7 +84,7 @@ from imucal.analysis.fuse_settings import (
 from imucal.analysis.gyro_range_check import gyro_range_warning
 from imucal.errors import ImucalError
 from imucal.filter_settings import CalibrationApplied, after_calibration
-from imucal.io.imu_data import ImuData
+from imucal.io.imu_data import ImuData, clock_text
 
 YAW_NOTE = ("yaw comes from the gyro alone (6 axes have no heading reference) and drifts; "
             "roll and pitch are referenced to gravity")
@@ -1083,14 +1083,6 @@ def reference_clock(data: ImuData, t_ref: np.ndarray, name: str,
              f"within its times against {100 * zeroed:.1f} %); if its t is on that clock, "
              f"subtract {clock_text(t0)} from it")
     return t_ref
-
-
-def clock_text(t_s: float) -> str:
-    """A time on an input's own clock for a message: to the µs, trailing zeros dropped, so
-    that start, end and offset of a clock in Unix seconds (1.7e9) stay apart (T9-22:
-    ``%g`` printed "1.7e+09 … 1.7e+09 s, so 1.7e+09 s is taken off")."""
-    text = f"{t_s:.6f}".rstrip("0").rstrip(".")
-    return "0" if text in ("", "-0") else text
 
 
 REFERENCE_UNIT_RATIO = 100.0

@@ -101,7 +101,8 @@ def describe(path: str | Path, units: CsvUnits | None = None,
         info = {"file": str(path), "format": "contract CSV", "file_bytes": path.stat().st_size,
                 "truncated": bool(cut), "truncation": "; ".join(cut), "config": None,
                 "channels": [], "has_truth": False, "poses": 0, "lost_messages": {},
-                "warnings": list(data.load_warnings), "csv_notes": list(data.notes)}
+                "warnings": list(data.load_warnings), "csv_notes": list(data.notes),
+                "t0_s": float(data.t0_s)}
     _add_data(info, data)
     return info
 

@@ -114,6 +114,10 @@ def export_cmd(
     with atomic_output(output) as tmp:
         write_imu_csv(tmp, data, frame="frd" if frame == "log" else "sensor")
     msg = f"[green]wrote[/] {escape(str(output))} ({data.n} samples)"
+    from imucal.io.imu_data import time_base_note
+
+    if base := time_base_note(data):  # a CSV on its own clock (T12-14)
+        msg += f"\n  note: {escape(base)}"
     if reference is not None and truth is not None:
         ok = np.isfinite(truth[:, 0])
         with atomic_output(reference) as tmp:  # sensor → ENU (docs/conventions.md §3.2)

@@ -163,6 +163,10 @@ def fuse_cmd(
     if output is not None:
         with atomic_output(output) as tmp:
             write_attitude_csv(tmp, data.t, result.q)
+        from imucal.io.imu_data import time_base_note
+
+        if note := time_base_note(data):  # a CSV on its own clock (T12-14)
+            result.notes.append(note)
     # the accelerometer method reads no gyro: the gyro minus its rates is no drift (T6-10)
     drift = None if result.method == "accel" else inflight_drift(result.q, data.gyro, data.t)
     dr = None if drift is None else drift[1]

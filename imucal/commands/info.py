@@ -75,6 +75,8 @@ def info_cmd(
         ("source", info["source"]),
         ("samples", f"{info['samples']:,}"),
         ("duration", f"{info['duration_s']:.3f} s"),
+        *([("first sample", f"t = {info['t0_s']:.6f} s on the file's clock (the outputs' t "
+                            "counts from it)")] if info.get("t0_s") is not None else []),
         ("rate", rate),
         ("dropped", f"{info['dropped']} samples in {info['gap_count']} gap(s)"),
     ]

@@ -358,3 +358,21 @@ def _unwrap_like(truth_counter: np.ndarray, counter: np.ndarray) -> np.ndarray:
     if tc.size and counter.size and tc[0] + (1 << 31) < counter[0]:
         tc += ((counter[0] - tc[0]) >> 32) << 32  # truth began before a rollover the samples saw
     return tc
+
+
+def clock_text(t_s: float) -> str:
+    """A time on an input's own clock for a message: to the µs, trailing zeros dropped, so
+    that start, end and offset of a clock in Unix seconds (1.7e9) stay apart (T9-22:
+    ``%g`` printed "1.7e+09 … 1.7e+09 s, so 1.7e+09 s is taken off")."""
+    text = f"{t_s:.6f}".rstrip("0").rstrip(".")
+    return "0" if text in ("", "-0") else text
+
+
+def time_base_note(data: ImuData) -> str | None:
+    """The note of a command writing ``t`` for an input whose own clock does not start at 0 (a
+    CSV's, ``t0_s``): the written ``t`` counts from the first sample, and what to add back for
+    the input's clock (docs/conventions.md §3.1, T12-14); None when there is nothing to add."""
+    if not data.t0_s:
+        return None
+    return (f"t is written from the first sample (every output's t counts from it); the input's "
+            f"own clock read t₀ = {clock_text(data.t0_s)} s there: add it to t for that time base")
