@@ -159,6 +159,12 @@ def report_paths(files: list[Path], report_dir: Path) -> list[Path]:
     return out
 
 
+def report_summary_path(report: str | Path) -> Path:
+    """The summary CSV written beside one file's report ``NAME.html`` in ``--report-dir``:
+    ``NAME.summary.csv`` (docs/batch.md)."""
+    return Path(report).with_suffix(".summary.csv")
+
+
 def run_batch(command: str, files: list[Path], options: dict[str, Any],
               settings: BatchSettings = DEFAULT_BATCH,
               report_files: list[Path] | None = None,

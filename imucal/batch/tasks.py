@@ -128,7 +128,9 @@ def run_file(command: str, path: str, options: dict[str, Any],
         if command == "report":
             if report_path is None:
                 raise ValueError("batch report needs a report path per file")
-            summary = str(Path(report_path).with_suffix(".summary.csv"))
+            from imucal.batch.runner import report_summary_path
+
+            summary = str(report_summary_path(report_path))
             kwargs.update(output=Path(report_path), summary=Path(summary))
         else:
             kwargs["json_out"] = True

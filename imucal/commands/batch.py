@@ -86,7 +86,12 @@ def _batch_command(command: str):
 def _run(command: str, options: dict[str, Any], sessions: list[str], workers: int | None,
          scheduler: str | None, summary_output: Path | None, batch_json: bool,
          report_dir: Path | None = None, force: bool = False) -> None:
-    from imucal.batch.runner import BatchSettings, expand_inputs, report_paths
+    from imucal.batch.runner import (
+        BatchSettings,
+        expand_inputs,
+        report_paths,
+        report_summary_path,
+    )
     from imucal.batch.summary import summarise
     from imucal.io.output import check_output_folders, check_outputs, same_file
 
@@ -107,7 +112,10 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
     if command == "report":
         assert report_dir is not None
         reports = report_paths(files, report_dir)
-        check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in reports}},
+        # every file this run writes: -o and, per board, NAME.html and its NAME.summary.csv
+        # (T12-18: -o REPORT_DIR/NAME.summary.csv had replaced that board's own summary)
+        per_board = [q for p in reports for q in (p, report_summary_path(p))]
+        check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in per_board}},
                       inputs, folders=False, force=force)  # the report folder is made below
         # an -o inside --report-dir (docs/batch.md: -o reports/index.html) is in the folder
         # about to be made: only --report-dir's own folder must exist
