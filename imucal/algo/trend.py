@@ -19,18 +19,22 @@ from __future__ import annotations
 import numpy as np
 
 
-def slope_sigma(t_s: np.ndarray, window_var: np.ndarray, random_walk: np.ndarray
-                ) -> np.ndarray:
+def slope_sigma(t_s: np.ndarray, window_var: np.ndarray, random_walk: np.ndarray,
+                regressor: np.ndarray | None = None) -> np.ndarray:
     """The 1σ (per second of ``t_s``, one per axis) of the least-squares slope of window means
     at centre times ``t_s`` (M, s, ascending) whose white noise gives each the variance
     ``window_var`` (K axes, unit²), under a bias random walk ``random_walk`` (unit/s/√Hz; 0
-    where there is none). NaN for fewer than 3 windows."""
+    where there is none). NaN for fewer than 3 windows. ``regressor`` (M): the slope against
+    it instead of against the time (drift's per-°C slope against the windows' temperatures,
+    wᵢ = (xᵢ − x̄) / Sxx); the walk stays a walk in time, so the O(M) sum is the same, over
+    the windows in time order: then per unit of the regressor."""
     t = np.asarray(t_s, float)
     white = np.asarray(window_var, float)
     random_walk = np.asarray(random_walk, float)
     if len(t) < 3:
         return np.full(white.shape, np.nan)
-    xm = t - t.mean()
+    x = t if regressor is None else np.asarray(regressor, float)
+    xm = x - x.mean()
     sxx = float(xm @ xm)
     if sxx <= 0:
         return np.full(white.shape, np.nan)

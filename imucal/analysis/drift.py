@@ -341,19 +341,44 @@ def trend_sigma_per_hour(t_w: np.ndarray, est: np.ndarray, fits: list[NoiseFit])
     Gauss–Markov bias are not counted."""
     from imucal.algo.trend import slope_sigma
 
-    if len(est) < 3:
+    noise = _window_noise(t_w, est, fits)
+    if noise is None:
         return np.full(3, np.nan)
+    return slope_sigma(t_w, *noise) * 3600.0
+
+
+def temp_slope_sigma_per_c(t_w: np.ndarray, est: np.ndarray, temp_w: np.ndarray,
+                           fits: list[NoiseFit]) -> np.ndarray:
+    """The 1σ (per °C) of the per-°C slope of the window estimates ``est`` against their
+    temperatures ``temp_w``, under the same noise as :func:`trend_sigma_per_hour` (white from
+    adjacent windows, the fitted bias random walk in time; bias instability not counted, so a
+    lower bound where the Allan curve shows it)."""
+    from imucal.algo.trend import slope_sigma
+
+    noise = _window_noise(t_w, est, fits)
+    if noise is None:
+        return np.full(3, np.nan)
+    return slope_sigma(t_w, *noise, regressor=temp_w)
+
+
+def _window_noise(t_w: np.ndarray, est: np.ndarray, fits: list[NoiseFit]
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The window estimates' white variance (half the mean squared difference of adjacent
+    windows, not across a gap) and each axis' bias random walk K (its upper bound where the
+    Allan curve does not resolve it; 0 where neither); None for too few windows."""
+    if len(est) < 3:
+        return None
     d = np.diff(est, axis=0)
     dt = np.diff(t_w)
     adjacent = dt <= 1.5 * float(np.median(dt))  # not across a gap
     if not adjacent.any():
-        return np.full(3, np.nan)
+        return None
     window_var = 0.5 * np.mean(d[adjacent] ** 2, axis=0)
     k = []
     for f in fits:
         term = f.terms["random_walk"]
         k.append(term.value if term.value is not None else term.upper_bound or 0.0)
-    return slope_sigma(t_w, window_var, np.asarray(k, float)) * 3600.0
+    return window_var, np.asarray(k, float)
 
 
 def _linfit(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -433,6 +458,58 @@ def _given_start_inside_the_filter(name: str, start: FitStart) -> str | None:
             "check the value, or leave it out to start past the peak")
 
 
+TEMP_SLOPE_Z = 5.0
+"""A per-°C slope is a bias that follows the temperature when it is this many of its 1σ
+(:func:`temp_slope_sigma_per_c`, a lower bound under bias instability: hence 5, not 3)."""
+
+
+def _temperature_model(notes: list[str]) -> str | None:
+    """How a --calibration's temperature model corrected the data (its notes,
+    imucal/io/calibration_file.py ``apply_calibration``): "applied" to every sample, "clamped"
+    (some samples beyond its valid range, corrected at its nearest end, as warned), or None."""
+    from imucal.io.calibration_file import CALIBRATION_APPLIED, TEMPERATURE_MODEL_APPLIED
+
+    if CALIBRATION_APPLIED not in notes:
+        return None
+    if TEMPERATURE_MODEL_APPLIED in notes:
+        return "applied"
+    if any("outside the temperature model's valid range" in n for n in notes):
+        return "clamped"
+    return None
+
+
+def _temperature_warning(trange_c: float, follows: dict[str, np.ndarray],
+                         model: str | None) -> str | None:
+    """The warning that the biases follow the temperature: given only when the temperature
+    varied by more than 1 °C and some axis' per-°C slope of the data drift analysed — after a
+    --calibration's temperature model, when it has one (``model``:
+    :func:`_temperature_model`) — is beyond :data:`TEMP_SLOPE_Z` of its 1σ (``follows``:
+    |slope| / 1σ per sensor and axis). A model that took the slope out leaves nothing to warn
+    of (tester12's T12-17)."""
+    if trange_c <= 1.0:
+        return None
+    # named per sensor, not per axis: an axis whose drift the Allan fit took for a random walk
+    # (its K then holds the warm-up itself) has a 1σ too wide to single out on its own
+    names = [("accelerometer" if name == "accel" else name)
+             for name, ratio in follows.items() if np.any(ratio > TEMP_SLOPE_Z)]
+    if not names:
+        return None
+    which = [" and ".join(names)]
+    if model == "applied":
+        return (f"temperature varied by {trange_c:.1f} °C during the recording, and the biases "
+                f"still follow it after the calibration's temperature model ({', '.join(which)}"
+                "; see the per-°C slopes): the model does not fit this sensor; fit one on its "
+                "own warm-up (imucal tempcal)")
+    if model == "clamped":
+        return (f"temperature varied by {trange_c:.1f} °C during the recording, and the biases "
+                f"still follow it after the calibration's temperature model ({', '.join(which)}"
+                "; see the per-°C slopes), which corrected the samples beyond its valid range at "
+                "its nearest end; record a wider warm-up (imucal tempcal) to cover them")
+    return (f"temperature varied by {trange_c:.1f} °C during the recording: biases follow it "
+            f"({', '.join(which)}; see the per-°C slopes); let the sensor warm up for a steady "
+            "measurement, or apply a temperature model (imucal tempcal, then --calibration)")
+
+
 PLAIN_ROWS = 250_000
 """A recording of at most this many samples (42 min at 100 Hz) is analysed by the numpy twins
 of the Allan, clipped-mean and mean/σ kernels (``imucal/_numba.py`` ``plain_below``; the same
@@ -472,14 +549,11 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
     if repeated:
         warnings.append(repeated)
     temperature = None
+    trange = 0.0
     if data.temp is not None:
         trange = float(np.ptp(data.temp))
         temperature = {"min": float(data.temp.min()), "max": float(data.temp.max()),
                        "mean": float(data.temp.mean())}
-        if trange > 1.0:
-            warnings.append(f"temperature varied by {trange:.1f} °C during the recording: biases "
-                            "follow it (see the per-°C slopes); let the sensor warm up for a "
-                            "steady measurement")
     dlpf = data.config.dlpf_cfg if data.config else None
     dlpf = dlpf if dlpf in mpu6050.DLPF_TABLE else None  # unknown (imported, damaged): null
     bandwidth, source = settings.lowpass_hz(), "--bandwidth-hz"
@@ -499,6 +573,7 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
     grids = [grid] if settings.tau_spacing == "log" else \
         [grid, allan.tau_grid(n_long, data.rate_hz, "log", 10)]
     sensors = {}
+    follows: dict[str, np.ndarray] = {}  # |per-°C slope| / its 1σ, per sensor and axis
     for name in SENSORS:
         x = data.accel if name == "accel" else data.gyro
         t_w, est, temp_w = _series(data, x, clip)
@@ -536,6 +611,9 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
                             f"and its noise fit starts at {_ms(start.tau_min_s)}: a bias "
                             "process, not the low-pass? pass --dlpf/--bandwidth-hz")
         trend_sigma = trend_sigma_per_hour(t_w, est, fits)
+        if tslope is not None and temp_w is not None:
+            with np.errstate(divide="ignore", invalid="ignore"):  # a 0 or NaN 1σ: no verdict
+                follows[name] = np.abs(tslope) / temp_slope_sigma_per_c(t_w, est, temp_w, fits)
         st, sv = _decimate(t_w, est, settings.max_series_points)
         stemp = None if temp_w is None else _decimate(t_w, temp_w[:, None],
                                                       settings.max_series_points)[1][:, 0]
@@ -547,6 +625,10 @@ def _drift(data: ImuData, settings: DriftSettings) -> DriftResult:
             series_t=st, series=sv, series_temp=stemp, trend_per_hour=trend, temp_slope=tslope, temp_r2=tr2,
             allan=result, fits=fits, fit_start=start, trend_sigma_per_hour=trend_sigma,
         )
+    if temperature is not None:
+        hot = _temperature_warning(trange, follows, _temperature_model(data.notes))
+        if hot:
+            warnings.append(hot)
     if moved is None:  # a still recording's mean gyro is its bias: as fuse and preflight warn
         from imucal.analysis.board_check import calibrated_bias_warning
 
