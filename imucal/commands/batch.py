@@ -86,11 +86,17 @@ def _batch_command(command: str):
 def _run(command: str, options: dict[str, Any], sessions: list[str], workers: int | None,
          scheduler: str | None, summary_output: Path | None, batch_json: bool,
          report_dir: Path | None = None, force: bool = False) -> None:
-    from imucal.batch.runner import BatchSettings, expand_inputs, report_paths
+    from imucal.batch.runner import (
+        BatchSettings,
+        expand_inputs,
+        report_paths,
+        report_summary_path,
+    )
     from imucal.batch.summary import summarise
     from imucal.io.output import (
         BATCH_SUMMARY,
         HTML_REPORT,
+        REPORT_SUMMARY,
         check_output_folders,
         check_outputs,
         same_file,
@@ -115,10 +121,15 @@ def _run(command: str, options: dict[str, Any], sessions: list[str], workers: in
     if command == "report":
         assert report_dir is not None
         reports = report_paths(files, report_dir)
-        check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in reports}},
+        # every file this run writes: -o and, per board, NAME.html and its NAME.summary.csv
+        # (T12-18: -o REPORT_DIR/NAME.summary.csv had replaced that board's own summary)
+        per_board = {q: kind for p in reports
+                     for q, kind in ((p, HTML_REPORT), (report_summary_path(p), REPORT_SUMMARY))}
+        check_outputs({"-o": summary_output, **{f"--report-dir {p.name}": p for p in per_board}},
                       inputs, folders=False, force=force,
-                      writes={"-o": summary_kind, **{f"--report-dir {p.name}": HTML_REPORT
-                                                     for p in reports}})  # the report folder is made below
+                      writes={"-o": summary_kind, **{f"--report-dir {p.name}": kind
+                                                     for p, kind in per_board.items()}})
+        # the report folder is made below
         # an -o inside --report-dir (docs/batch.md: -o reports/index.html) is in the folder
         # about to be made: only --report-dir's own folder must exist
         inside = summary_output is not None and same_file(summary_output.parent, report_dir)
