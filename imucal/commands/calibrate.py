@@ -132,7 +132,7 @@ def calibrate_cmd(
     from imucal.io.calibration_file import write_calibration
     from imucal.io.output import CALIBRATION, atomic_output, check_calibration_suffix, check_outputs
 
-    check_outputs({"-o": output}, [session, calibration], writes={"-o": CALIBRATION},
+    check_outputs({"-o": output}, {"": session, "--calibration": calibration}, writes={"-o": CALIBRATION},
                   force=force, json=json_out)
     check_calibration_suffix("-o", output)
     if method is CalibrationMethod.PREFLIGHT:

@@ -85,8 +85,8 @@ def drift_cmd(
     from imucal.io.output import KALIBR, atomic_output, check_outputs
     from imucal.logs.common import log_source
 
-    check_outputs({"--kalibr": kalibr}, [session, calibration], writes={"--kalibr": KALIBR},
-                  force=force, json=json_out)
+    check_outputs({"--kalibr": kalibr}, {"": session, "--calibration": calibration},
+                  writes={"--kalibr": KALIBR}, force=force, json=json_out)
     settings = DriftSettings(clip=ClipSettings(window, clip, basic.value), tau_spacing=tau.value,
                              bandwidth_hz=bandwidth_hz, dlpf_cfg=dlpf)
     data = load_input(session, accel_unit, gyro_unit, accel_range, gyro_range, calibration,

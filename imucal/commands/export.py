@@ -70,7 +70,7 @@ def export_cmd(
         raise ImucalError(
             "--reference log is the log's own attitude in fuse/report; export writes the "
             "reference to a file: give a file name such as ref.csv")
-    check_outputs({"-o": output, "--reference": reference}, [session, calibration],
+    check_outputs({"-o": output, "--reference": reference}, {"": session, "--calibration": calibration},
                   writes={"-o": SAMPLES_CSV, "--reference": ATTITUDE_CSV}, force=force)
     if calibration is None and reference is None and frame == "sensor":
         from imucal.io.imu_csv import CsvUnits

@@ -146,7 +146,8 @@ def fuse_cmd(
     from imucal.io.attitude_csv import write_attitude_csv
     from imucal.io.output import ATTITUDE_CSV, atomic_output, check_outputs
 
-    check_outputs({"-o": output}, [session, reference, calibration],
+    check_outputs({"-o": output},
+                  {"": session, "--reference": reference, "--calibration": calibration},
                   writes={"-o": ATTITUDE_CSV}, force=force, json=json_out)
     _refuse_inapplicable(method.value, gain=gain, order=order, time_constant=time_constant,
                          form=form, tau=tau, kinematics=kinematics)

@@ -114,7 +114,8 @@ def report_cmd(
     if attitude is not None and method is not None:
         raise ImucalError("give --attitude or --method, not both")
     check_outputs({"-o": output, "--summary": summary},
-                  [session, calibration, attitude, reference],
+                  {"": session, "--calibration": calibration, "--attitude": attitude,
+                   "--reference": reference},
                   writes={"-o": SAMPLES_CSV if suffix == ".csv" else HTML_REPORT,
                           "--summary": REPORT_SUMMARY}, force=force)
     if suffix == ".csv" and summary is None and attitude is None and method is None and \

@@ -129,10 +129,12 @@ def tempcal_cmd(
     )
 
     # -o may name the --calibration file it extends (read first, replaced atomically: imucal
-    # wrote it, so no --force is needed)
-    check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4}, [session],
+    # wrote it, so no --force is needed); no other output may (T12-11)
+    check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4},
+                  {"": session, "--calibration": calibration},
                   writes={"-o": CALIBRATION, "--ardupilot": ARDUPILOT_PARAMS,
-                          "--px4": PX4_PARAMS}, force=force, json=json_out)
+                          "--px4": PX4_PARAMS}, force=force, json=json_out,
+                  in_place=("-o", "--calibration"))
     check_calibration_suffix("-o", output)
     settings = TempcalSettings(order=order, max_order=EXPORT_MAX_ORDER if exporting else 5,
                                bin_width_c=bin_width, min_span_c=min_span,

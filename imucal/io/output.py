@@ -305,9 +305,10 @@ def _writable_special(path: Path, mode: int) -> bool:
 
 
 def check_outputs(outputs: Mapping[str, str | Path | None],
-                  inputs: Iterable[str | Path | None], *, folders: bool = True,
-                  sessions: bool = False, writes: Mapping[str, str] | None = None,
-                  force: bool = False, json: bool = False) -> None:
+                  inputs: Iterable[str | Path | None] | Mapping[str, str | Path | None], *,
+                  folders: bool = True, sessions: bool = False,
+                  writes: Mapping[str, str] | None = None, force: bool = False,
+                  json: bool = False, in_place: tuple[str, str] | None = None) -> None:
     """Refuse outputs that are inputs, or that are each other (``outputs``: option name → path;
     ``None`` entries are skipped), inputs and outputs that are not regular files (an output may
     be /dev/null or the process's standard output), an output that would replace a recording (a
@@ -323,8 +324,18 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
     stdout is redirected to) is refused: the two would share one stream (docs/conventions.md
     §3: --json prints exactly one JSON object and nothing else; tester10's T10-9). Called
     before any input is read, so the error is the only thing printed. Raises ImucalError
-    naming the problem and the fix."""
-    ins = [Path(p) for p in inputs if p is not None]
+    naming the problem and the fix.
+
+    ``inputs`` is a list of paths, or option name → path (the refusal then names the option).
+    Every output is checked against every input — one loop for every command (session 12
+    T12-11: tempcal's --px4/--ardupilot were not checked against its --calibration). The one
+    exception is ``in_place`` (output option, input option): that output may be that input
+    (``tempcal --calibration cal.json -o cal.json`` adds the model in place, docs/conventions.md
+    §3.1); any other output naming it is refused as usual."""
+    named = list(inputs.items()) if isinstance(inputs, Mapping) else \
+        [("", p) for p in inputs]
+    ins_named = [(opt, Path(p)) for opt, p in named if p is not None]
+    ins = [p for _, p in ins_named]
     outs = [(name, Path(p)) for name, p in outputs.items() if p is not None]
     for name, out in outs if json else []:
         if is_own_stdout(out):
@@ -343,13 +354,15 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
                               "imucal writes outputs to files (or /dev/stdout); choose a file "
                               "name (nothing was written)")
     for name, out in outs:
-        for inp in ins:
-            if same_file(out, inp):
-                how = "is" if os.path.abspath(out) == os.path.abspath(inp) else \
-                    "is the same file as"
-                raise ImucalError(
-                    f"{name} {out} {how} the input {inp}: writing it would destroy the input; "
-                    "choose another output name (nothing was written)")
+        for opt, inp in ins_named:
+            if (name, opt) == in_place or not same_file(out, inp):
+                continue
+            how = "is" if os.path.abspath(out) == os.path.abspath(inp) else \
+                "is the same file as"
+            what = f"{opt} {inp}" if opt else str(inp)
+            raise ImucalError(
+                f"{name} {out} {how} the input {what}: writing it would destroy the input; "
+                "choose another output name (nothing was written)")
     for i, (name, out) in enumerate(outs):
         for other_name, other in outs[i + 1:]:
             if same_file(out, other):
