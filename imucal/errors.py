@@ -43,53 +43,98 @@ def note_signal(signum: int) -> None:
     _SIGNALS_SEEN.add(int(signum))
 
 
-def terminated() -> bool:
-    """Whether SIGTERM has interrupted this run."""
+TERMINATING = ("SIGTERM", "SIGHUP")
+"""The signals taken as Ctrl-C (:class:`Terminated`): SIGTERM (``timeout``, systemd, ``docker
+stop``) and SIGHUP (the terminal or SSH session gone: `capture --duration 600` on a Raspberry Pi
+over SSH when the connection drops; session 12 T12-2 addendum). Those the platform has."""
+
+
+def terminating_signals() -> list[int]:
+    """The numbers of :data:`TERMINATING` this platform has (Windows has no SIGHUP)."""
     import signal
 
-    return signal.SIGTERM in _SIGNALS_SEEN
+    return [int(getattr(signal, n)) for n in TERMINATING if hasattr(signal, n)]
+
+
+def terminating_signal() -> int | None:
+    """Which of :data:`TERMINATING` interrupted this run (the first), or None."""
+    for n in terminating_signals():
+        if n in _SIGNALS_SEEN:
+            return n
+    return None
+
+
+def terminated() -> bool:
+    """Whether SIGTERM or SIGHUP has interrupted this run."""
+    return terminating_signal() is not None
+
+
+def signal_name(signum: int) -> str:
+    """"SIGTERM", "SIGHUP" …"""
+    import signal
+
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def interrupt_exit_code() -> int:
-    """The exit code of an interrupted run: 143 (128 + SIGTERM) after SIGTERM, else 130
-    (128 + SIGINT), as shells report a process either signal ends."""
+    """The exit code of an interrupted run: 128 + the signal, as shells report a process it
+    ends — 143 after SIGTERM, 129 after SIGHUP, else 130 (SIGINT, Ctrl-C)."""
     import signal
 
-    return 128 + (signal.SIGTERM if terminated() else signal.SIGINT)
+    return 128 + (terminating_signal() or int(signal.SIGINT))
 
 
 def _on_sigterm(signum: int, frame: object) -> None:
     first = not terminated()
     note_signal(signum)
-    if first:  # a second SIGTERM while the first's clean-up runs would cut the clean-up short
+    if first:  # a second signal while the first's clean-up runs would cut the clean-up short
         raise Terminated()
 
 
-def install_sigterm() -> object:
-    """Take SIGTERM as Ctrl-C (:class:`Terminated`) from here on, a new run (no signal seen
-    yet), unless the parent set it ignored (then it stays ignored, as for any program). Only
-    in the main thread (a signal handler lives there). Returns the handler it replaced, for
-    :func:`restore_sigterm` (None: nothing was replaced)."""
+def take_signals(handler: object) -> dict[int, object]:
+    """Install ``handler`` for every signal of :data:`TERMINATING` that is not ignored (a
+    parent's SIG_IGN stays: ``nohup imucal capture …`` keeps running when the terminal goes);
+    main thread only. Returns what it replaced, for :func:`restore_signals`."""
     import signal
     import threading
 
-    _SIGNALS_SEEN.clear()
     if threading.current_thread() is not threading.main_thread():
-        return None
-    before = signal.getsignal(signal.SIGTERM)
-    if before == signal.SIG_IGN:
-        return None
-    signal.signal(signal.SIGTERM, _on_sigterm)
+        return {}
+    before: dict[int, object] = {}
+    for n in terminating_signals():
+        old = signal.getsignal(n)
+        if old == signal.SIG_IGN:
+            continue
+        signal.signal(n, handler)  # type: ignore[arg-type]
+        before[n] = old
     return before
 
 
-def restore_sigterm(before: object) -> None:
-    """Put back the handler :func:`install_sigterm` replaced (a run inside another program,
-    as the tests' in-process runs, leaves its SIGTERM as it was)."""
+def restore_signals(before: dict[int, object]) -> None:
+    """Put back the handlers :func:`take_signals` replaced."""
     import signal
 
-    if before is not None:
-        signal.signal(signal.SIGTERM, before)  # type: ignore[arg-type]
+    for n, old in before.items():
+        signal.signal(n, old)  # type: ignore[arg-type]
+
+
+def install_sigterm() -> dict[int, object]:
+    """Take SIGTERM and SIGHUP as Ctrl-C (:class:`Terminated`) from here on, a new run (no
+    signal seen yet), unless the parent set one ignored (then it stays ignored, as for any
+    program). Only in the main thread (a signal handler lives there). Returns the handlers it
+    replaced, for :func:`restore_sigterm`."""
+    _SIGNALS_SEEN.clear()
+    return take_signals(_on_sigterm)
+
+
+def restore_sigterm(before: dict[int, object] | None) -> None:
+    """Put back the handlers :func:`install_sigterm` replaced (a run inside another program,
+    as the tests' in-process runs, leaves its signals as they were)."""
+    if before:
+        restore_signals(before)
 
 
 class OutputPipeClosed(BaseException):

@@ -58,6 +58,7 @@ def _start(args: list[str], **kw) -> subprocess.Popen:
     def defaults() -> None:
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)  # (a test run under nohup ignores it)
 
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             stdin=subprocess.DEVNULL, env=_env(), preexec_fn=defaults,
@@ -90,7 +91,8 @@ def _leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if ".part" in p.name)
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130),
+                                           (signal.SIGHUP, 129)])
 @pytest.mark.parametrize("command", ["export", "report", "simulate"])
 def test_a_signal_while_an_output_is_written_leaves_no_temporary(tmp_path, sig, code, command):
     """Before: SIGTERM killed export/report/simulate with no line (rc −15) and left their
@@ -129,11 +131,14 @@ def _capture(tmp_path: Path, sig: int, *args: str) -> tuple[subprocess.Completed
     return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr), out
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130),
+                                           (signal.SIGHUP, 129)])
 def test_a_timed_capture_cut_by_a_signal_is_interrupted_with_the_fraction_done(tmp_path, sig,
                                                                                code):
     """Before: SIGTERM ended a `--duration 60` capture at 3 s as "stopped", exit 0, like a
-    complete one; Ctrl-C said "interrupted … (646 samples, 3.2 of 60 s)", exit 130."""
+    complete one; Ctrl-C said "interrupted … (646 samples, 3.2 of 60 s)", exit 130. SIGHUP
+    (the SSH session to the board dropped, T12-2 addendum) killed it: no line, rc −1, the file
+    left unclosed ("the recording was not closed … imucal repair"), up to a second lost."""
     proc, out = _capture(tmp_path, sig, "--rate", "200", "--duration", "600")
     s = read_session(out)
     assert not s.truncated and s.samples > 0
@@ -145,7 +150,8 @@ def test_a_timed_capture_cut_by_a_signal_is_interrupted_with_the_fraction_done(t
                            f"({s.samples:,} samples, {done} of 600 s), a complete file\n")
 
 
-@pytest.mark.parametrize(("sig", "how"), [(signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "Ctrl-C")])
+@pytest.mark.parametrize(("sig", "how"), [(signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "Ctrl-C"),
+                                          (signal.SIGHUP, "SIGHUP")])
 def test_an_open_ended_capture_is_stopped_by_a_signal(tmp_path, sig, how):
     """Without an end, the signal is the stop button: a complete file, exit 0."""
     proc, out = _capture(tmp_path, sig, "--rate", "200")
@@ -195,15 +201,22 @@ def test_sigterm_while_the_command_is_imported_is_one_line_too(tmp_path):
     assert proc.returncode == 143 and out == "" and err == HALF_WRITTEN, err
 
 
-def test_an_ignored_sigterm_stays_ignored():
-    """A parent that set SIGTERM ignored (nohup-like wrappers) keeps it so: imucal installs
-    its handler only over the default."""
-    code = ("import signal\nfrom imucal.errors import install_sigterm, restore_sigterm\n"
-            "signal.signal(signal.SIGTERM, signal.SIG_IGN)\nb = install_sigterm()\n"
-            "assert b is None and signal.getsignal(signal.SIGTERM) == signal.SIG_IGN\n"
-            "signal.signal(signal.SIGTERM, signal.SIG_DFL)\nb = install_sigterm()\n"
-            "assert b == signal.SIG_DFL and signal.getsignal(signal.SIGTERM) != signal.SIG_DFL\n"
-            "restore_sigterm(b)\nassert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL\n")
+@pytest.mark.parametrize("name", ["SIGTERM", "SIGHUP"])
+def test_an_ignored_signal_stays_ignored(name):
+    """A parent that set SIGTERM or SIGHUP ignored (``nohup imucal capture …``: the capture goes
+    on when the terminal goes) keeps it so: imucal installs its handler only over the
+    default, and an in-process run puts the default back."""
+    code = (f"import signal\nfrom imucal.errors import install_sigterm, restore_sigterm\n"
+            f"s, other = signal.{name}, ({{signal.SIGTERM, signal.SIGHUP}} - {{signal.{name}}}).pop()\n"
+            "signal.signal(other, signal.SIG_DFL)\n"
+            "signal.signal(s, signal.SIG_IGN)\nb = install_sigterm()\n"
+            "assert s not in b and signal.getsignal(s) == signal.SIG_IGN\n"
+            "assert b == {other: signal.SIG_DFL} and signal.getsignal(other) != signal.SIG_DFL\n"
+            "restore_sigterm(b)\nassert signal.getsignal(other) == signal.SIG_DFL\n"
+            "signal.signal(s, signal.SIG_DFL)\nb = install_sigterm()\n"
+            "assert b == {s: signal.SIG_DFL, other: signal.SIG_DFL}\n"
+            "assert signal.getsignal(s) != signal.SIG_DFL\n"
+            "restore_sigterm(b)\nassert signal.getsignal(s) == signal.SIG_DFL\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=_env(), timeout=60)
     assert proc.returncode == 0, proc.stderr

@@ -3,7 +3,6 @@ simulator) into a session, optionally guiding a calibration capture pose by pose
 
 from __future__ import annotations
 
-import signal
 import sys
 from enum import Enum
 from pathlib import Path
@@ -14,7 +13,16 @@ from rich.markup import escape
 
 from imucal.commands import _live
 from imucal.commands.common import RosImuFlag, console, warn
-from imucal.errors import ImucalError, Interrupted, note_signal, terminated
+from imucal.errors import (
+    ImucalError,
+    Interrupted,
+    note_signal,
+    restore_signals,
+    signal_name,
+    take_signals,
+    terminated,
+    terminating_signal,
+)
 from imucal.sim.scenarios import Scenario
 
 
@@ -199,7 +207,7 @@ def capture_cmd(
         if view is not None:
             view.say(s)
 
-    old = signal.signal(signal.SIGTERM, on_signal)
+    old = take_signals(on_signal)  # SIGTERM and SIGHUP (the SSH session dropped)
     try:
         try:
             if guided_name == "warm-up":
@@ -215,7 +223,7 @@ def capture_cmd(
                 stats = _record_live(cap, src, target, duration, lambda: stopping["flag"],
                                      ros_imu, observer)
         finally:
-            signal.signal(signal.SIGTERM, old)
+            restore_signals(old)
             if view is not None:
                 _live.finish(view)
     except KeyboardInterrupt:  # Ctrl-C outside the recording loop (which stops cleanly)
@@ -246,7 +254,8 @@ def capture_cmd(
                                                      guided_name is not None)
     how = {"duration": "duration reached", "stopped": "stopped",
            "interrupted": "interrupted" if cut_short else
-           "stopped (SIGTERM)" if terminated() else "stopped (Ctrl-C)",
+           f"stopped ({signal_name(terminating_signal() or 0)})" if terminated() else
+           "stopped (Ctrl-C)",
            "done": "all poses recorded"}.get(stats.ended_by, stats.ended_by)
     if stats.ended_by.startswith("device gone"):
         warn(f"the device disconnected ({stats.ended_by[13:]}); the file holds everything "

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 from pathlib import Path
 from typing import Annotated
 
@@ -10,7 +9,14 @@ import typer
 
 from imucal.commands import _live
 from imucal.commands.common import console, warn
-from imucal.errors import ImucalError, Interrupted, note_signal, terminated
+from imucal.errors import (
+    ImucalError,
+    Interrupted,
+    note_signal,
+    restore_signals,
+    take_signals,
+    terminated,
+)
 
 
 def replay_cmd(
@@ -83,7 +89,7 @@ def replay_cmd(
         stopping["flag"] = True
         note_signal(signum)
 
-    old = signal.signal(signal.SIGTERM, on_signal)
+    old = take_signals(on_signal)  # SIGTERM and SIGHUP
     try:
         st = _run(view, s, speed, wait, stopping, replay, t_att)
         if terminated():
@@ -91,7 +97,7 @@ def replay_cmd(
     except KeyboardInterrupt:
         raise Interrupted(f"{session} is unchanged (a replay writes nothing)") from None
     finally:
-        signal.signal(signal.SIGTERM, old)
+        restore_signals(old)
         _live.finish(view, recording=False)
     if st.ended_by not in ("done", ""):
         warn(f"replay {st.ended_by} after {st.samples:,} of {s.samples:,} samples")
