@@ -162,8 +162,19 @@ def calibrate_cmd(
                 f"standing still (its options: --latitude, --calibration, -o, --json); drop "
                 f"{'it' if one else 'them'}")
 
+        from imucal.io.calibration_file import GYRO_BIAS_PART, calibration_loss, parts_at
+
+        # what -o holds that the pre-flight file would not carry (T12-12 addendum; T8-18)
+        replaced = calibration_loss(
+            "-o", output, {GYRO_BIAS_PART} | parts_at(calibration)[0],
+            "the pre-flight writes the gyro bias " + (
+                "on the rest of --calibration" if calibration is not None else
+                "alone without --calibration"),
+            f"build on it with --calibration {output} -o NEW.json", force)
         preflight_cmd(session, output, calibration, latitude, json_out, accel_unit, gyro_unit,
                       accel_range, gyro_range, imu, topic)
+        if replaced is not None:  # --force: said, with the way to keep it
+            warn(replaced)
         return
     if calibration is not None:
         raise ImucalError("--calibration is for --method preflight (the calibration whose gyro "

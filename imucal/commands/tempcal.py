@@ -136,6 +136,21 @@ def tempcal_cmd(
                           "--px4": PX4_PARAMS}, force=force, json=json_out,
                   in_place=("-o", "--calibration"))
     check_calibration_suffix("-o", output)
+    from imucal.io.calibration_file import (
+        GYRO_BIAS_PART,
+        MODEL_PART,
+        calibration_loss,
+        parts_at,
+    )
+
+    # what -o holds that this file would not carry (T12-12): calibrate's accelerometer part and
+    # gyro matrix, unless --calibration brings them (the gyro bias is the fit's at T_ref)
+    replaced = calibration_loss(
+        "-o", output, {MODEL_PART, GYRO_BIAS_PART} | parts_at(calibration)[0],
+        "tempcal writes the temperature model on " + (
+            "the static part of --calibration" if calibration is not None else
+            "an identity static part without --calibration"),
+        f"add --calibration {output} to add the model to it", force)
     settings = TempcalSettings(order=order, max_order=EXPORT_MAX_ORDER if exporting else 5,
                                bin_width_c=bin_width, min_span_c=min_span,
                                reference_temperature_c=reference_temperature)
@@ -193,6 +208,8 @@ def tempcal_cmd(
         with atomic_output(px4) as tmp:
             write_px4_params(tmp, exported, px4_instance, px4_accel_id, px4_gyro_id,
                              source=result.source)
+    if replaced is not None:  # --force: said, with the way to keep it
+        warn(replaced)
     for w in result.warnings:
         warn(w)
     if json_out:

@@ -598,3 +598,93 @@ def gyro_matrix_sigma(cal: Calibration) -> np.ndarray | None:
     if sigma is None and cal.details is not None and cal.details.gyro_matrix_sigma is not None:
         sigma = np.asarray(cal.details.gyro_matrix_sigma, float).reshape(3, 3)
     return sigma
+
+
+ACCEL_PART = "accel"
+GYRO_BIAS_PART = "gyro bias"
+GYRO_MATRIX_PART = "gyro matrix"
+MODEL_PART = "temperature model"
+STATIC_PARTS = frozenset({ACCEL_PART, GYRO_BIAS_PART, GYRO_MATRIX_PART})
+"""The parts of a calibration file one command writes and another may not carry: calibrate's
+static part (the accelerometer's bias and matrix, the gyro's bias and matrix), the pre-flight's
+gyro bias, tempcal's temperature model."""
+
+
+def _not_identity(v: Any, identity: np.ndarray) -> bool:
+    try:
+        a = np.asarray(v, float)
+    except (TypeError, ValueError):
+        return False
+    return a.shape == identity.shape and bool(np.any(np.abs(a - identity) > 1e-12))
+
+
+def parts_held(obj: Any) -> frozenset[str]:
+    """Which parts (:data:`STATIC_PARTS`, :data:`MODEL_PART`) a calibration file object holds:
+    a static part that is not the identity (bias 0, matrix I: what tempcal without
+    --calibration writes), a temperature model."""
+    if not isinstance(obj, dict):
+        return frozenset()
+    accel = obj.get("accel") if isinstance(obj.get("accel"), dict) else {}
+    gyro = obj.get("gyro") if isinstance(obj.get("gyro"), dict) else {}
+    held = set()
+    if _not_identity(accel.get("bias"), np.zeros(3)) or \
+            _not_identity(accel.get("matrix"), np.eye(3)):
+        held.add(ACCEL_PART)
+    if _not_identity(gyro.get("bias"), np.zeros(3)):
+        held.add(GYRO_BIAS_PART)
+    if _not_identity(gyro.get("matrix"), np.eye(3)):
+        held.add(GYRO_MATRIX_PART)
+    if isinstance(obj.get("temperature_model"), dict):
+        held.add(MODEL_PART)
+    return frozenset(held)
+
+
+def parts_at(path: str | Path | None) -> tuple[frozenset[str], dict[str, Any]]:
+    """:func:`parts_held` of the calibration file at ``path`` and its object (nothing for no
+    file or a file that is not a calibration file: check_outputs judges those)."""
+    if path is None or not Path(path).is_file():
+        return frozenset(), {}
+    try:
+        obj = read_calibration_json(path)
+    except (ImucalError, OSError, ValueError):
+        return frozenset(), {}
+    return parts_held(obj), obj
+
+
+def describe_parts(parts: frozenset[str] | set[str], obj: dict[str, Any]) -> str:
+    """"a static calibration (calibrate's: accel bias and matrix, gyro matrix) and a
+    temperature model (tempcal's, valid 12–48 °C)"."""
+    words = []
+    static = [p for p in (ACCEL_PART, GYRO_MATRIX_PART, GYRO_BIAS_PART) if p in parts]
+    if static:
+        names = [{"accel": "accel bias and matrix"}.get(p, p) for p in static]
+        words.append(f"a static calibration (calibrate's: {', '.join(names)})")
+    if MODEL_PART in parts:
+        model = obj.get("temperature_model") or {}
+        try:
+            lo, hi = (float(v) for v in model.get("valid_range_c"))
+            words.append(f"a temperature model (tempcal's, valid {lo:g}–{hi:g} °C)")
+        except (TypeError, ValueError):
+            words.append("a temperature model (tempcal's)")
+    return " and ".join(words)
+
+
+def calibration_loss(name: str, output: str | Path | None, carries: frozenset[str] | set[str],
+                     why: str, fix: str, force: bool) -> str | None:
+    """Refuse (unless ``force``) an output ``name`` that would replace the calibration file at
+    ``output`` by one that does not carry all it holds (``carries``: the parts the new file
+    will hold) — T8-18's rule both ways (session 12 T12-12: `tempcal warm.mcap -o cal.json`
+    without --calibration replaced calibrate's static part by the identity; `calibrate --method
+    preflight -o cal.json` dropped the accelerometer's part and the temperature model).
+    ``why`` says what the command writes, ``fix`` how to keep it. With ``force``: the warning
+    to give once written (None: nothing lost)."""
+    held, obj = parts_at(output)
+    lost = held - frozenset(carries)
+    if not lost:
+        return None
+    what = describe_parts(lost, obj)
+    if not force:
+        raise ImucalError(f"{name} {output} holds {what} that the new file would not carry "
+                          f"({why}): {fix}, write it elsewhere, or add --force to replace it "
+                          "(nothing was written)")
+    return f"{output} held {what}, which this file does not carry ({why}): replaced, as --force asked"
