@@ -111,14 +111,17 @@ def export_cmd(
                 f"{_input_kind(data)} was recorded in imucal's sensor frame (no other frame to "
                 "go back to): drop --frame log")
         data = replace(data, accel=data.accel * FRD_TO_SENSOR, gyro=data.gyro * FRD_TO_SENSOR)
-    with atomic_output(output) as tmp:
-        write_imu_csv(tmp, data, frame="frd" if frame == "log" else "sensor")
-    msg = f"[green]wrote[/] {escape(str(output))} ({data.n} samples)"
-    if reference is not None and truth is not None:
-        ok = np.isfinite(truth[:, 0])
-        with atomic_output(reference) as tmp:  # sensor → ENU (docs/conventions.md §3.2)
-            write_reference_csv(tmp, data.t[ok], truth[ok])
-        msg += f" and {escape(str(reference))} ({int(ok.sum())} reference attitudes)"
+    from imucal.io.output import all_or_none
+
+    with all_or_none():  # -o and --reference renamed into place together, or neither (T12-15)
+        with atomic_output(output) as tmp:
+            write_imu_csv(tmp, data, frame="frd" if frame == "log" else "sensor")
+        msg = f"[green]wrote[/] {escape(str(output))} ({data.n} samples)"
+        if reference is not None and truth is not None:
+            ok = np.isfinite(truth[:, 0])
+            with atomic_output(reference) as tmp:  # sensor → ENU (docs/conventions.md §3.2)
+                write_reference_csv(tmp, data.t[ok], truth[ok])
+            msg += f" and {escape(str(reference))} ({int(ok.sum())} reference attitudes)"
     status_console(output, reference).print(msg)
 
 

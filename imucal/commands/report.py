@@ -155,17 +155,20 @@ def report_cmd(
         from imucal.commands.common import warn
 
         warn(content.calibration_warning)
-    if suffix == ".csv":
-        with atomic_output(output) as tmp:
-            write_csv(tmp, content)
-    else:
-        rep = Report(f"imucal report: {raw.name}", f"from {session.name}")
-        add_sections(rep, content)
-        with atomic_output(output) as tmp:
-            write_html(tmp, rep)
-    if summary is not None:
-        with atomic_output(summary) as tmp:
-            write_summary(tmp, summary_rows(content, raw.name))
+    from imucal.io.output import all_or_none
+
+    with all_or_none():  # -o and --summary renamed into place together, or neither (T12-15)
+        if suffix == ".csv":
+            with atomic_output(output) as tmp:
+                write_csv(tmp, content)
+        else:
+            rep = Report(f"imucal report: {raw.name}", f"from {session.name}")
+            add_sections(rep, content)
+            with atomic_output(output) as tmp:
+                write_html(tmp, rep)
+        if summary is not None:
+            with atomic_output(summary) as tmp:
+                write_summary(tmp, summary_rows(content, raw.name))
     console.print(f"[green]wrote[/] {escape(str(output))}"
                   + (f" and {escape(str(summary))}" if summary else ""))
     if content.calibration_note and content.calibration is None and raw.poses:

@@ -193,21 +193,24 @@ def tempcal_cmd(
     if exporting:
         check_export_order(result.accel.orders + result.gyro.orders)
         exported = result.export_correction()  # in the board frame (refused if it cannot be)
-    if output is not None:
-        with atomic_output(output) as tmp:
-            write_calibration(tmp, obj)
-    if ardupilot is not None:
-        from imucal.io.ardupilot_params import write_ardupilot_params
+    from imucal.io.output import all_or_none
 
-        with atomic_output(ardupilot) as tmp:
-            write_ardupilot_params(tmp, exported, ardupilot_imu, with_caltemp=static is not None,
-                                   source=result.source)
-    if px4 is not None:
-        from imucal.io.px4_params import write_px4_params
+    with all_or_none():  # -o, --ardupilot, --px4 renamed into place together, or none (T12-15)
+        if output is not None:
+            with atomic_output(output) as tmp:
+                write_calibration(tmp, obj)
+        if ardupilot is not None:
+            from imucal.io.ardupilot_params import write_ardupilot_params
 
-        with atomic_output(px4) as tmp:
-            write_px4_params(tmp, exported, px4_instance, px4_accel_id, px4_gyro_id,
-                             source=result.source)
+            with atomic_output(ardupilot) as tmp:
+                write_ardupilot_params(tmp, exported, ardupilot_imu,
+                                       with_caltemp=static is not None, source=result.source)
+        if px4 is not None:
+            from imucal.io.px4_params import write_px4_params
+
+            with atomic_output(px4) as tmp:
+                write_px4_params(tmp, exported, px4_instance, px4_accel_id, px4_gyro_id,
+                                 source=result.source)
     if replaced is not None:  # --force: said, with the way to keep it
         warn(replaced)
     for w in result.warnings:

@@ -624,8 +624,8 @@ def parts_held(obj: Any) -> frozenset[str]:
     --calibration writes), a temperature model."""
     if not isinstance(obj, dict):
         return frozenset()
-    accel = obj.get("accel") if isinstance(obj.get("accel"), dict) else {}
-    gyro = obj.get("gyro") if isinstance(obj.get("gyro"), dict) else {}
+    accel: dict[str, Any] = obj["accel"] if isinstance(obj.get("accel"), dict) else {}
+    gyro: dict[str, Any] = obj["gyro"] if isinstance(obj.get("gyro"), dict) else {}
     held = set()
     if _not_identity(accel.get("bias"), np.zeros(3)) or \
             _not_identity(accel.get("matrix"), np.eye(3)):
@@ -662,7 +662,7 @@ def describe_parts(parts: frozenset[str] | set[str], obj: dict[str, Any]) -> str
     if MODEL_PART in parts:
         model = obj.get("temperature_model") or {}
         try:
-            lo, hi = (float(v) for v in model.get("valid_range_c"))
+            lo, hi = (float(v) for v in model.get("valid_range_c"))  # type: ignore[union-attr]
             words.append(f"a temperature model (tempcal's, valid {lo:g}–{hi:g} °C)")
         except (TypeError, ValueError):
             words.append("a temperature model (tempcal's)")

@@ -456,6 +456,18 @@ def check_output_folders(outputs: Mapping[str, str | Path | None]) -> None:
             what = "is not a folder" if parent.exists() else "does not exist"
             raise ImucalError(f"{name} {p}: the folder {parent} {what}; create it first or "
                               "choose another path (nothing was written)")
+        if not os.access(parent, os.W_OK | os.X_OK):  # a read-only file system, no permission
+            why = "is on a read-only file system" if _read_only(parent) else \
+                "may not be written to (permission denied)"
+            raise ImucalError(f"{name} {p}: the folder {parent} {why}; choose another path "
+                              "(nothing was written)")
+
+
+def _read_only(folder: Path) -> bool:
+    try:
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except (OSError, AttributeError):
+        return False
 
 
 def refuse_existing(name: str, path: str | Path, force: bool, what: str = "session") -> None:
@@ -472,6 +484,61 @@ def refuse_existing(name: str, path: str | Path, force: bool, what: str = "sessi
                           f"another name, or add --force to replace the {what}")
     if path.is_file() and recording_kind(path) != "an MCAP session":
         check_replaceable(name, path, SESSION, force)
+
+
+class _Group:
+    """The outputs :func:`all_or_none` holds back: (temporary, target, replace, name, what),
+    each complete and synced, renamed into place together at the block's end."""
+
+    def __init__(self) -> None:
+        self.pending: list[tuple[Path, Path, bool, str, str]] = []
+
+
+_GROUP: list[_Group] = []
+"""The :func:`all_or_none` block this process is in (innermost last)."""
+
+
+@contextlib.contextmanager
+def all_or_none() -> Iterator[None]:
+    """Every :func:`atomic_output` inside the block is renamed into place only when the block
+    ends without an error, all together: a command with several outputs that fails writing
+    one (a read-only folder, a full disk, a bad value found late) leaves none of them — the
+    old files as they were (session 12 T12-15: `tempcal -o cal.json --px4 ro/tc.params` had
+    written cal.json, `report -o r.html --summary ro/s.csv` r.html, and said only the error).
+    The renames themselves cannot fail but for a change under the command's feet (a folder
+    removed meanwhile): then the error names what was written."""
+    group = _Group()
+    _GROUP.append(group)
+    try:
+        yield
+    except BaseException:
+        _GROUP.remove(group)
+        for tmp, *_ in group.pending:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            _WRITING.discard(tmp)
+        raise
+    _GROUP.remove(group)
+    done: list[Path] = []
+    for i, (tmp, path, replace, name, what) in enumerate(group.pending):
+        try:
+            try:
+                if replace:
+                    os.replace(tmp, path)
+                else:
+                    _link_into_place(tmp, path, name, what)
+            except OSError as exc:
+                raise ImucalError(describe_os_error(exc, path)) from None
+        except ImucalError as exc:
+            for later, *_ in group.pending[i:]:
+                with contextlib.suppress(OSError):
+                    later.unlink()
+            wrote = ", ".join(map(str, done))
+            raise ImucalError(f"{exc} ({wrote} {'was' if len(done) == 1 else 'were'} written; "
+                              "the rest was not)" if done else str(exc)) from None
+        finally:
+            _WRITING.discard(tmp)
+        done.append(path)
 
 
 _WRITING: set[Path] = set()
@@ -537,6 +604,9 @@ def atomic_output(path: str | Path, replace: bool = True, name: str = "-o",
             os.fsync(fd)
         finally:
             os.close(fd)
+        if _GROUP:  # renamed with the block's other outputs, at its end (all_or_none)
+            _GROUP[-1].pending.append((tmp, path, replace, name, what))
+            return
         if replace:
             os.replace(tmp, path)
         else:
@@ -550,7 +620,8 @@ def atomic_output(path: str | Path, replace: bool = True, name: str = "-o",
             tmp.unlink()
         raise
     finally:
-        _WRITING.discard(tmp)
+        if not any(tmp == t for g in _GROUP for t, *_ in g.pending):
+            _WRITING.discard(tmp)  # (a held-back one stays listed until renamed)
 
 
 def _link_into_place(tmp: Path, path: Path, name: str, what: str) -> None:
