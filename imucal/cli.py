@@ -382,8 +382,30 @@ def _interrupted(kept: str) -> None:
 
     if "imucal.io.output" in sys.modules:  # a temporary a thread still held (none, as a rule)
         sys.modules["imucal.io.output"].remove_temporaries()
-    print(f"imucal: interrupted; {_one_line(kept or NOTHING_HALF_WRITTEN)}", file=sys.stderr)
+    try:
+        print(f"imucal: interrupted; {_one_line(kept or NOTHING_HALF_WRITTEN)}", file=sys.stderr)
+    except OSError:  # after SIGHUP the terminal may be gone (EIO): the exit code still tells,
+        _to_devnull()  # and the interpreter's last flush must not fail (it would exit 120)
     sys.exit(interrupt_exit_code())
+
+
+def _to_devnull() -> None:
+    """Point stdout and stderr at /dev/null: what is left to print has nowhere to go."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        for fd in (1, 2):
+            os.dup2(devnull, fd)
+        os.close(devnull)
+
+
+def _terminal_gone(exc: OSError) -> bool:
+    """An I/O error writing to the terminal after SIGHUP (the SSH session dropped): the run
+    was interrupted, not failed (what it kept is kept: capture closed its file first)."""
+    import errno
+
+    from imucal.errors import terminated
+
+    return terminated() and exc.errno == errno.EIO
 
 
 CLOSED_PIPE_EXIT = 141
@@ -484,6 +506,9 @@ def _main() -> None:
 
         if is_closed_pipe(exc):
             _closed_pipe()
+        if _terminal_gone(exc):
+            _to_devnull()
+            _interrupted("")
         if debug:
             raise
 

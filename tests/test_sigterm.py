@@ -269,3 +269,39 @@ def test_a_batch_worker_stopped_by_sigterm_removes_its_temporaries(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.startswith("removed "), proc.stdout
     assert _leftovers(tmp_path) == [] and not (tmp_path / "r.html").exists()
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_sighup_with_the_terminal_gone_still_closes_the_capture(tmp_path, force):
+    """The SSH session dropped: SIGHUP comes and the terminal is gone (writes to it fail with
+    EIO). The file is closed complete all the same, in its place (a --force capture's new
+    file too, over the old), and the exit code says interrupted (129). Before: the live
+    display's end failed with EIO, exit code 1."""
+    import pty
+
+    out = tmp_path / "c.mcap"
+    if force:
+        out.write_bytes(STATIC.read_bytes())
+    master, slave = pty.openpty()
+
+    def defaults() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+    proc = subprocess.Popen([sys.executable, "-m", "imucal", "capture", "--source", "sim",
+                             "--rate", "200", "--duration", "600", "-o", str(out),
+                             *(["--force"] if force else [])],
+                            stdin=subprocess.DEVNULL, stdout=slave, stderr=slave, env=_env(),
+                            preexec_fn=defaults)
+    os.close(slave)
+    try:
+        growing = tmp_path / "c.partial.mcap" if force else out
+        _wait_for(lambda: growing.exists() and growing.stat().st_size > 4096, proc)
+    finally:
+        os.close(master)  # the terminal gone
+    proc.send_signal(signal.SIGHUP)
+    assert proc.wait(timeout=60) == 129
+    s = read_session(out)
+    assert not s.truncated and s.samples > 0 and s.truth is None  # the capture, not STATIC
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.mcap"]

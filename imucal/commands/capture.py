@@ -3,6 +3,7 @@ simulator) into a session, optionally guiding a calibration capture pose by pose
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from enum import Enum
 from pathlib import Path
@@ -381,9 +382,22 @@ def _record_live(cap, src, output, duration, stop, ros_imu: bool = False,
 
     if not sys.stdout.isatty():
         return cap.record(src, output, duration, stop, ros_imu=ros_imu, observer=observer)
-    with Live(table(cap.CaptureStats()), console=console, refresh_per_second=4) as live:
+    with _shown(Live(table(cap.CaptureStats()), console=console, refresh_per_second=4)) as live:
         return cap.record(src, output, duration, stop, on_update=lambda s: live.update(table(s)),
                           ros_imu=ros_imu, observer=observer)
+
+
+@contextlib.contextmanager
+def _shown(live):
+    """A Rich Live display whose end does not fail the capture when the terminal is gone (the
+    SSH session dropped, SIGHUP: writes to it fail with EIO): the recording and its file's
+    closing go on; the error boundary takes the next write's EIO as the interruption."""
+    live.start()
+    try:
+        yield live
+    finally:
+        with contextlib.suppress(OSError):
+            live.stop()
 
 
 def _warm_up_live(cap, src, output, target_span, duration, stop, ros_imu, observer):
@@ -408,7 +422,7 @@ def _warm_up_live(cap, src, output, target_span, duration, stop, ros_imu, observ
         stats, tracker = cap.warm_up(src, output, settings, duration, stop, ros_imu=ros_imu,
                                      observer=observer)
     else:
-        with Live(console=console, refresh_per_second=4) as live:
+        with _shown(Live(console=console, refresh_per_second=4)) as live:
             stats, tracker = cap.warm_up(src, output, settings, duration, stop,
                                          on_update=lambda s, tr: live.update(table(s, tr)),
                                          ros_imu=ros_imu, observer=observer)
