@@ -3,7 +3,7 @@ simulator) into a session, optionally guiding a calibration capture pose by pose
 
 from __future__ import annotations
 
-import signal
+import contextlib
 import sys
 from enum import Enum
 from pathlib import Path
@@ -14,7 +14,16 @@ from rich.markup import escape
 
 from imucal.commands import _live
 from imucal.commands.common import RosImuFlag, console, warn
-from imucal.errors import ImucalError, Interrupted, note_signal, terminated
+from imucal.errors import (
+    ImucalError,
+    Interrupted,
+    note_signal,
+    restore_signals,
+    signal_name,
+    take_signals,
+    terminated,
+    terminating_signal,
+)
 from imucal.sim.scenarios import Scenario
 
 
@@ -201,7 +210,7 @@ def capture_cmd(
         if view is not None:
             view.say(s)
 
-    old = signal.signal(signal.SIGTERM, on_signal)
+    old = take_signals(on_signal)  # SIGTERM and SIGHUP (the SSH session dropped)
     try:
         try:
             if guided_name == "warm-up":
@@ -217,7 +226,7 @@ def capture_cmd(
                 stats = _record_live(cap, src, target, duration, lambda: stopping["flag"],
                                      ros_imu, observer)
         finally:
-            signal.signal(signal.SIGTERM, old)
+            restore_signals(old)
             if view is not None:
                 _live.finish(view)
     except KeyboardInterrupt:  # Ctrl-C outside the recording loop (which stops cleanly)
@@ -257,7 +266,8 @@ def capture_cmd(
         warn(e)
     how = {"duration": "duration reached", "stopped": "stopped",
            "interrupted": "interrupted" if cut_short else
-           "stopped (SIGTERM)" if terminated() else "stopped (Ctrl-C)",
+           f"stopped ({signal_name(terminating_signal() or 0)})" if terminated() else
+           "stopped (Ctrl-C)",
            "done": "all poses recorded"}.get(stats.ended_by, stats.ended_by)
     if stats.ended_by.startswith("device gone"):
         warn(f"the device disconnected ({stats.ended_by[13:]}); the file holds everything "
@@ -383,9 +393,22 @@ def _record_live(cap, src, output, duration, stop, ros_imu: bool = False,
 
     if not sys.stdout.isatty():
         return cap.record(src, output, duration, stop, ros_imu=ros_imu, observer=observer)
-    with Live(table(cap.CaptureStats()), console=console, refresh_per_second=4) as live:
+    with _shown(Live(table(cap.CaptureStats()), console=console, refresh_per_second=4)) as live:
         return cap.record(src, output, duration, stop, on_update=lambda s: live.update(table(s)),
                           ros_imu=ros_imu, observer=observer)
+
+
+@contextlib.contextmanager
+def _shown(live):
+    """A Rich Live display whose end does not fail the capture when the terminal is gone (the
+    SSH session dropped, SIGHUP: writes to it fail with EIO): the recording and its file's
+    closing go on; the error boundary takes the next write's EIO as the interruption."""
+    live.start()
+    try:
+        yield live
+    finally:
+        with contextlib.suppress(OSError):
+            live.stop()
 
 
 def _warm_up_live(cap, src, output, target_span, duration, stop, ros_imu, observer):
@@ -410,7 +433,7 @@ def _warm_up_live(cap, src, output, target_span, duration, stop, ros_imu, observ
         stats, tracker = cap.warm_up(src, output, settings, duration, stop, ros_imu=ros_imu,
                                      observer=observer)
     else:
-        with Live(console=console, refresh_per_second=4) as live:
+        with _shown(Live(console=console, refresh_per_second=4)) as live:
             stats, tracker = cap.warm_up(src, output, settings, duration, stop,
                                          on_update=lambda s, tr: live.update(table(s, tr)),
                                          ros_imu=ros_imu, observer=observer)

@@ -129,11 +129,28 @@ def tempcal_cmd(
     )
 
     # -o may name the --calibration file it extends (read first, replaced atomically: imucal
-    # wrote it, so no --force is needed)
-    check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4}, [session],
+    # wrote it, so no --force is needed); no other output may (T12-11)
+    check_outputs({"-o": output, "--ardupilot": ardupilot, "--px4": px4},
+                  {"": session, "--calibration": calibration},
                   writes={"-o": CALIBRATION, "--ardupilot": ARDUPILOT_PARAMS,
-                          "--px4": PX4_PARAMS}, force=force, json=json_out)
+                          "--px4": PX4_PARAMS}, force=force, json=json_out,
+                  in_place=("-o", "--calibration"))
     check_calibration_suffix("-o", output)
+    from imucal.io.calibration_file import (
+        GYRO_BIAS_PART,
+        MODEL_PART,
+        calibration_loss,
+        parts_at,
+    )
+
+    # what -o holds that this file would not carry (T12-12): calibrate's accelerometer part and
+    # gyro matrix, unless --calibration brings them (the gyro bias is the fit's at T_ref)
+    replaced = calibration_loss(
+        "-o", output, {MODEL_PART, GYRO_BIAS_PART} | parts_at(calibration)[0],
+        "tempcal writes the temperature model on " + (
+            "the static part of --calibration" if calibration is not None else
+            "an identity static part without --calibration"),
+        f"add --calibration {output} to add the model to it", force)
     settings = TempcalSettings(order=order, max_order=EXPORT_MAX_ORDER if exporting else 5,
                                bin_width_c=bin_width, min_span_c=min_span,
                                reference_temperature_c=reference_temperature)
@@ -186,23 +203,28 @@ def tempcal_cmd(
     if exporting:
         check_export_order(result.accel.orders + result.gyro.orders)
         exported = result.export_correction()  # in the board frame (refused if it cannot be)
-    if output is not None:
-        with atomic_output(output) as tmp:
-            write_calibration(tmp, obj)
-    if ardupilot is not None:
-        from imucal.io.ardupilot_params import write_ardupilot_params
+    from imucal.io.output import all_or_none
 
-        with atomic_output(ardupilot) as tmp:
-            write_ardupilot_params(tmp, exported, ardupilot_imu, with_caltemp=static is not None,
-                                   source=result.source,
-                                   reference_c=0.5 * sum(exported.valid_range_c)
-                                   if early_tclr else None)
-    if px4 is not None:
-        from imucal.io.px4_params import write_px4_params
+    with all_or_none():  # -o, --ardupilot, --px4 renamed into place together, or none (T12-15)
+        if output is not None:
+            with atomic_output(output) as tmp:
+                write_calibration(tmp, obj)
+        if ardupilot is not None:
+            from imucal.io.ardupilot_params import write_ardupilot_params
 
-        with atomic_output(px4) as tmp:
-            write_px4_params(tmp, exported, px4_instance, px4_accel_id, px4_gyro_id,
-                             source=result.source)
+            with atomic_output(ardupilot) as tmp:
+                write_ardupilot_params(tmp, exported, ardupilot_imu,
+                                       with_caltemp=static is not None, source=result.source,
+                                       reference_c=0.5 * sum(exported.valid_range_c)
+                                       if early_tclr else None)
+        if px4 is not None:
+            from imucal.io.px4_params import write_px4_params
+
+            with atomic_output(px4) as tmp:
+                write_px4_params(tmp, exported, px4_instance, px4_accel_id, px4_gyro_id,
+                                 source=result.source)
+    if replaced is not None:  # --force: said, with the way to keep it
+        warn(replaced)
     for w in result.warnings:
         warn(w)
     if json_out:
