@@ -528,15 +528,19 @@ def test_replay_plays_a_restart_on_the_joined_clock(tmp_path):
     write(path, counter, dev, log, "blocks")
     s = read_session(path, warn=False)
     got: list[np.ndarray] = []
+    filter_t: list[np.ndarray] = []
 
     class View:
-        def offer(self, part, st, time_ns, truth_q=None) -> None:
+        def offer(self, part, st, time_ns, truth_q=None, t_s=None) -> None:
             got.append(np.asarray(time_ns))
+            filter_t.append(np.asarray(t_s))
 
     st = replay(s, View(), speed=100.0)
     t = (np.concatenate(got) - int(log[0])) * 1e-9
     assert st.samples == 300 and st.dropped == 0 and np.all(np.diff(t) > 0)
     assert t == pytest.approx(load_imu(path).t, abs=1e-6)
+    # the live attitude runs on fuse's time base across the restart too (live/replay.py)
+    assert np.concatenate(filter_t) == pytest.approx(load_imu(path).t, abs=1e-6)
 
 
 @pytest.mark.parametrize("jump", [2, 80, 8000])
