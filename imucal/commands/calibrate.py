@@ -179,10 +179,13 @@ def calibrate_cmd(
     if calibration is not None:
         raise ImucalError("--calibration is for --method preflight (the calibration whose gyro "
                           "bias it replaces)")
-    dropped = _temperature_model_at(output)
-    if dropped is not None and not force:  # a warm-up's fit, lost without a word (T8-18)
+    from imucal.io.calibration_file import MODEL_PART, describe_parts, parts_at
+
+    held, held_obj = parts_at(output)  # "a temperature model (tempcal's, valid 12–48 °C)"
+    held_model = describe_parts({MODEL_PART}, held_obj) if MODEL_PART in held else None
+    if held_model is not None and not force:  # a warm-up's fit, lost without a word (T8-18)
         raise ImucalError(
-            f"-o {output} holds a temperature model ({dropped}) that the new calibration would "
+            f"-o {output} holds {held_model} that the new calibration would "
             "not carry (calibrate writes the static part; tempcal adds the model): write it "
             f"elsewhere, or add --force and then run `imucal tempcal WARM-UP.mcap --calibration "
             f"{output} -o {output}` again (nothing was written)")
@@ -209,8 +212,8 @@ def calibrate_cmd(
     if output is not None:
         with atomic_output(output) as tmp:
             write_calibration(tmp, obj)
-    if dropped is not None:  # --force: said, with the way back
-        warn(f"{output} held a temperature model ({dropped}): replaced by the static "
+    if held_model is not None:  # --force: said, with the way back
+        warn(f"{output} held {held_model}: replaced by the static "
              f"calibration alone; `imucal tempcal WARM-UP.mcap --calibration {output} -o "
              f"{output}` fits it again")
     for w in result.warnings:
@@ -221,27 +224,6 @@ def calibrate_cmd(
     _print_table(result, obj, data)
     if output is not None:
         console.print(f"[green]wrote[/] {escape(str(output))}")
-
-
-def _temperature_model_at(output: Path | None) -> str | None:
-    """What temperature model the calibration file at ``output`` holds ("valid 12–48 °C"),
-    or None (no file, not a calibration, or none in it)."""
-    if output is None or not output.is_file():
-        return None
-    from imucal.io.calibration_file import read_calibration_json
-
-    try:
-        model = read_calibration_json(output).get("temperature_model")
-    except (ImucalError, OSError, ValueError, AttributeError):
-        return None
-    if not isinstance(model, dict):
-        return None
-    valid = model.get("valid_range_c")
-    try:
-        lo, hi = (float(v) for v in valid)  # type: ignore[union-attr]
-        return f"tempcal's, valid {lo:g}–{hi:g} °C"
-    except (TypeError, ValueError):
-        return "tempcal's"
 
 
 def gyro_scale_sigma(matrix: np.ndarray, matrix_sigma) -> np.ndarray | None:
