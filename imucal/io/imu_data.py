@@ -196,7 +196,7 @@ def from_session(session: Session, name: str = "", timebase: Timebase | None = N
     cfg = session.config
     counter = session.unwrapped_counter()
     tb = session_timebase(session, counter) if timebase is None else timebase
-    rate = 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else cfg.rate_hz
+    rate = timebase_rate_hz(tb, cfg.rate_hz)
     notes = []
     if tb.note:
         notes.append(tb.note)
@@ -310,6 +310,13 @@ def session_device_clock(session: Session, t: np.ndarray,
     run = max(session.runs(), key=lambda r: r.stop - r.start, default=slice(0, 0))
     return device_clock_rate(t[run], session.log_time_ns[run],
                              time_base_residual_s=residual_rms_s)
+
+
+def timebase_rate_hz(tb: Timebase, nominal_hz):
+    """The sample rate of a fitted time base, Hz (1 / its period), ``nominal_hz`` when the fit
+    gives no finite period: the rate ``from_session`` gives fuse and the live replay's attitude
+    takes (imucal/live/replay.py), one expression for both."""
+    return 1.0 / tb.period_s if tb.period_s and np.isfinite(tb.period_s) else nominal_hz
 
 
 def session_timebase(session: Session, counter: np.ndarray | None = None) -> Timebase:

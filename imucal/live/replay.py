@@ -29,14 +29,10 @@ def attitude_clock(session: Session):
     as `imucal fuse` takes them for the same recording (``from_session``), so that the
     replayed attitude is fuse's sample for sample (docs/live-view.md); the configured rate
     when the fit gives none."""
-    import math
-
-    from imucal.io.imu_data import session_timebase
+    from imucal.io.imu_data import session_timebase, timebase_rate_hz
 
     tb = session_timebase(session)
-    cfg_rate = float(session.config.rate_hz or 0.0)
-    rate = 1.0 / tb.period_s if tb.period_s and math.isfinite(tb.period_s) else cfg_rate
-    return tb.t, float(rate)
+    return tb.t, float(timebase_rate_hz(tb, float(session.config.rate_hz or 0.0)))
 
 
 MAX_GAP_S = 1.0
